@@ -1,0 +1,1 @@
+"""Images from tile results: assembly through the reconstruction filter, the final EXR, the PNG preview."""

@@ -1,0 +1,81 @@
+"""Filter reconstruction of a frame from its tiles.
+
+Each tile result carries Σ f·L and Σ f over its region (tile + filter margin);
+overlapping regions simply add, so the assembled sums equal those of an
+untiled render up to float summation order, and the pixel value is the notes'
+``I = Σ f·L / Σ f``. Where Σ f ≤ 0 (no sample reached the pixel, or the
+negative lobes of a Mitchell filter cancelled it) the pixel is 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..protocol.tile_result import TileResult
+from ..scene.film import Film
+
+
+@dataclass
+class Image:
+    """A reconstructed frame over the film window (x0, y0)-(x1, y1)."""
+
+    rgba: np.ndarray    # (h, w, 4) float32
+    depth: np.ndarray   # (h, w) float32, first-hit distance along the ray (0 where none)
+    normal: np.ndarray  # (h, w, 3) float32, first-hit shading normal (world space)
+    albedo: np.ndarray  # (h, w, 3) float32, first-hit reflectance
+    x0: int
+    y0: int
+    full_width: int
+    full_height: int
+    coverage: np.ndarray  # (h, w) bool: pixels that some finished tile reached
+
+
+class FilmAccumulator:
+    """Adds tile results into whole-window sums; `image()` divides them out."""
+
+    def __init__(self, film: Film):
+        self.film = film
+        self.x0, self.y0, x1, y1 = film.window()
+        self.w, self.h = x1 - self.x0, y1 - self.y0
+        self.sum_wl = np.zeros((self.h, self.w, 4), np.float64)
+        self.sum_w = np.zeros((self.h, self.w), np.float64)
+        self.aov_sum = np.zeros((self.h, self.w, 7), np.float64)
+        self.aov_count = np.zeros((self.h, self.w), np.float64)
+        self.tiles_added: set[int] = set()
+
+    def add(self, r: TileResult) -> None:
+        if r.tile.index in self.tiles_added:
+            return  # at-least-once delivery: a tile counts once
+        ry, rx = r.region.y0 - self.y0, r.region.x0 - self.x0
+        if rx < 0 or ry < 0 or rx + r.region.width > self.w or ry + r.region.height > self.h:
+            raise ValueError(f"tile {r.tile.index}: region lies outside the film window")
+        self.sum_wl[ry : ry + r.region.height, rx : rx + r.region.width] += r.sum_wl
+        self.sum_w[ry : ry + r.region.height, rx : rx + r.region.width] += r.sum_w
+        ty, tx = r.tile.y0 - self.y0, r.tile.x0 - self.x0
+        self.aov_sum[ty : ty + r.tile.height, tx : tx + r.tile.width] += r.aov_sum
+        self.aov_count[ty : ty + r.tile.height, tx : tx + r.tile.width] += r.aov_count
+        self.tiles_added.add(r.tile.index)
+
+    def image(self) -> Image:
+        ok = self.sum_w > 0.0
+        rgba = np.zeros((self.h, self.w, 4), np.float32)
+        rgba[ok] = (self.sum_wl[ok] / self.sum_w[ok][:, None]).astype(np.float32)
+        n = self.aov_count > 0
+        aov = np.zeros((self.h, self.w, 7), np.float32)
+        aov[n] = (self.aov_sum[n] / self.aov_count[n][:, None]).astype(np.float32)
+        normal = aov[..., 1:4]
+        length = np.linalg.norm(normal, axis=-1, keepdims=True)
+        normal = np.where(length > 1e-8, normal / np.maximum(length, 1e-8), 0.0).astype(np.float32)
+        return Image(
+            rgba=rgba,
+            depth=aov[..., 0].copy(),
+            normal=normal,
+            albedo=aov[..., 4:7].copy(),
+            x0=self.x0,
+            y0=self.y0,
+            full_width=self.film.width,
+            full_height=self.film.height,
+            coverage=ok,
+        )

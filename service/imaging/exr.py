@@ -1,0 +1,102 @@
+"""The final frame as a multi-channel OpenEXR file, through OpenImageIO.
+
+Channels: R G B A (float32, or half when ``film.half``), Z (depth), N.X N.Y
+N.Z (world-space first-hit normal), albedo.R albedo.G albedo.B. The data
+window is the crop (or the whole film); the display window is the film.
+Metadata: ``clfarm:version``, ``clfarm:integrator``, ``clfarm:spp``,
+``clfarm:filter``, ``clfarm:render_seconds``, ``clfarm:scene_sha256``, the
+standard ``worldToCamera`` and ``worldToNDC`` matrices, and
+``clfarm:camera_to_world``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .assemble import Image
+
+COLOR_CHANNELS = ("R", "G", "B", "A")
+AOV_CHANNELS = ("Z", "N.X", "N.Y", "N.Z", "albedo.R", "albedo.G", "albedo.B")
+
+
+def frame_metadata(scene, render_seconds: float, version: str) -> dict:
+    """The attributes a final EXR carries, from the scene that made it."""
+    film, cam = scene.film, scene.camera
+    view = cam.view_matrix()
+    proj = cam.projection_matrix(film.width / film.height)
+    return {
+        "clfarm:version": version,
+        "clfarm:integrator": scene.integrator.type,
+        "clfarm:spp": int(scene.integrator.spp),
+        "clfarm:filter": json.dumps(film.filter.model_dump(mode="json"), sort_keys=True),
+        "clfarm:render_seconds": float(render_seconds),
+        "clfarm:scene_sha256": scene.sha256(),
+        "clfarm:scene_name": scene.name,
+        # OpenEXR's standard attributes are row-vector matrices: store the transposes.
+        "worldToCamera": view,
+        "worldToNDC": proj @ view,
+        "clfarm:camera_to_world": np.linalg.inv(view),
+    }
+
+
+def write_exr(path: str | os.PathLike, image: Image, metadata: dict, half: bool = False) -> None:
+    """Write atomically: a temporary file in the same folder, then a rename."""
+    import OpenImageIO as oiio
+
+    path = Path(path)
+    h, w = image.depth.shape
+    channels = COLOR_CHANNELS + AOV_CHANNELS
+    px = np.concatenate(
+        [image.rgba, image.depth[..., None], image.normal, image.albedo], axis=-1
+    ).astype(np.float32)
+    spec = oiio.ImageSpec(w, h, len(channels), oiio.FLOAT)
+    spec.channelnames = channels
+    if half:
+        spec.channelformats = tuple([oiio.HALF] * 4 + [oiio.FLOAT] * len(AOV_CHANNELS))
+    spec.x, spec.y = image.x0, image.y0
+    spec.full_x, spec.full_y = 0, 0
+    spec.full_width, spec.full_height = image.full_width, image.full_height
+    spec.attribute("compression", "zip")
+    for key, value in metadata.items():
+        if isinstance(value, np.ndarray) and value.shape == (4, 4):
+            spec.attribute(key, oiio.TypeDesc("matrix"), tuple(float(v) for v in value.T.ravel()))
+        elif isinstance(value, bool):
+            spec.attribute(key, int(value))
+        else:
+            spec.attribute(key, value)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.exr")
+    out = oiio.ImageOutput.create(str(tmp))
+    if out is None or not out.open(str(tmp), spec):
+        raise OSError(f"cannot write {path}: {oiio.geterror()}")
+    ok = out.write_image(px)
+    out.close()
+    if not ok:
+        tmp.unlink(missing_ok=True)
+        raise OSError(f"cannot write {path}: {oiio.geterror()}")
+    os.replace(tmp, path)
+
+
+def read_exr(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:
+    """(channels by name, attributes) of an EXR file; used by tests and tools."""
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        raise OSError(f"cannot read {path}: {oiio.geterror()}")
+    try:
+        spec = inp.spec()
+        px = np.asarray(inp.read_image(0, 0, 0, spec.nchannels, oiio.FLOAT), np.float32)
+        px = px.reshape(spec.height, spec.width, spec.nchannels)
+        channels = {name: px[..., i] for i, name in enumerate(spec.channelnames)}
+        attrs = {a.name: a.value for a in spec.extra_attribs}
+        attrs["__window__"] = (spec.x, spec.y, spec.width, spec.height, spec.full_width, spec.full_height)
+        attrs["__formats__"] = {
+            name: str(spec.channelformat(i)) for i, name in enumerate(spec.channelnames)
+        }
+        return channels, attrs
+    finally:
+        inp.close()

@@ -1,0 +1,1 @@
+"""What the API and workers exchange: tile results and the Redis queue protocol."""

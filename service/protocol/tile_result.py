@@ -1,0 +1,150 @@
+"""A tile's result, and its encoding as an OpenEXR file.
+
+A tile's samples are filter-splatted into the tile's *region* (the tile plus
+the filter margin): ``sum_wl = Σ f·L`` (RGB) and ``sum_w = Σ f`` per region
+pixel. Adding the regions of all tiles and dividing gives the untiled image.
+The first-hit AOVs (depth Z, normal N, albedo) are plain per-pixel sums over
+the tile's own samples; ``aov_count`` is how many samples each pixel took
+(0 in the margin).
+
+On the wire and on disk a tile result is a float32 EXR whose data window is
+the region: channels R G B A (Σ f·L, Σ f·α), W (Σ f), Z, N.X N.Y N.Z, albedo.R/G/B
+(AOV sums) and count, plus ``clfarm:*`` attributes naming the tile.
+Channels are read back by name (EXR stores them sorted).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..scene.tiles import Tile
+
+COLOR = ("R", "G", "B", "A")
+AOV_CHANNELS = ("Z", "N.X", "N.Y", "N.Z", "albedo.R", "albedo.G", "albedo.B")
+CHANNELS = COLOR + ("W",) + AOV_CHANNELS + ("count",)
+
+
+@dataclass
+class TileResult:
+    tile: Tile            # the tile's own pixels
+    region: Tile          # tile + filter margin, clipped to the film window
+    sum_wl: np.ndarray    # (region.h, region.w, 4) float32: Σ f·(R, G, B, α)
+    sum_w: np.ndarray     # (region.h, region.w) float32
+    aov_sum: np.ndarray   # (tile.h, tile.w, 7) float32: Z, N.xyz, albedo.rgb summed over samples
+    aov_count: np.ndarray  # (tile.h, tile.w) float32: samples per pixel
+    samples: int = 0      # samples taken (tile pixels × spp)
+    seconds: float = 0.0  # render time on the worker
+    attributes: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        rh, rw = self.region.height, self.region.width
+        th, tw = self.tile.height, self.tile.width
+        if self.sum_wl.shape != (rh, rw, 4) or self.sum_w.shape != (rh, rw):
+            raise ValueError(f"tile {self.tile.index}: region arrays do not match the region {rw}x{rh}")
+        if self.aov_sum.shape != (th, tw, 7) or self.aov_count.shape != (th, tw):
+            raise ValueError(f"tile {self.tile.index}: AOV arrays do not match the tile {tw}x{th}")
+
+    # -- EXR encoding ------------------------------------------------------------------
+    def to_pixels(self) -> np.ndarray:
+        """All channels over the region, (h, w, len(CHANNELS)) float32, in CHANNELS order."""
+        rh, rw = self.region.height, self.region.width
+        px = np.zeros((rh, rw, len(CHANNELS)), np.float32)
+        px[..., 0:4] = self.sum_wl
+        px[..., 4] = self.sum_w
+        oy, ox = self.tile.y0 - self.region.y0, self.tile.x0 - self.region.x0
+        th, tw = self.tile.height, self.tile.width
+        px[oy : oy + th, ox : ox + tw, 5:12] = self.aov_sum
+        px[oy : oy + th, ox : ox + tw, 12] = self.aov_count
+        return px
+
+    def write_exr(self, path: str | os.PathLike, full_width: int, full_height: int) -> None:
+        import OpenImageIO as oiio
+
+        px = self.to_pixels()
+        spec = oiio.ImageSpec(self.region.width, self.region.height, len(CHANNELS), oiio.FLOAT)
+        spec.channelnames = CHANNELS
+        spec.x, spec.y = self.region.x0, self.region.y0
+        spec.full_x, spec.full_y, spec.full_width, spec.full_height = 0, 0, full_width, full_height
+        spec.attribute("compression", "zip")
+        for k, v in {
+            "clfarm:tile": self.tile.index,
+            "clfarm:tile_window": f"{self.tile.x0} {self.tile.y0} {self.tile.x1} {self.tile.y1}",
+            "clfarm:samples": int(self.samples),
+            "clfarm:seconds": float(self.seconds),
+            **self.attributes,
+        }.items():
+            spec.attribute(k, v)
+        out = oiio.ImageOutput.create(str(path))
+        if out is None or not out.open(str(path), spec):
+            raise OSError(f"cannot write tile EXR {path}: {oiio.geterror()}")
+        ok = out.write_image(px)
+        out.close()
+        if not ok:
+            raise OSError(f"cannot write tile EXR {path}: {oiio.geterror()}")
+
+    def to_exr_bytes(self, full_width: int, full_height: int) -> bytes:
+        fd, tmp = tempfile.mkstemp(suffix=".exr")
+        os.close(fd)
+        try:
+            self.write_exr(tmp, full_width, full_height)
+            with open(tmp, "rb") as f:
+                return f.read()
+        finally:
+            os.unlink(tmp)
+
+    @classmethod
+    def read_exr(cls, path: str | os.PathLike) -> "TileResult":
+        import OpenImageIO as oiio
+
+        inp = oiio.ImageInput.open(str(path))
+        if inp is None:
+            raise ValueError(f"not a readable EXR: {oiio.geterror()}")
+        try:
+            spec = inp.spec()
+            names = list(spec.channelnames)
+            missing = [c for c in CHANNELS if c not in names]
+            if missing:
+                raise ValueError(f"tile EXR lacks channels {missing}")
+            px = inp.read_image(0, 0, 0, len(names), oiio.FLOAT)
+            if px is None:
+                raise ValueError(f"cannot read tile EXR pixels: {inp.geterror()}")
+            px = np.asarray(px, np.float32).reshape(spec.height, spec.width, len(names))
+            window = str(spec.getattribute("clfarm:tile_window") or "")
+            try:
+                tx0, ty0, tx1, ty1 = (int(v) for v in window.split())
+            except ValueError:
+                raise ValueError("tile EXR lacks a valid clfarm:tile_window attribute") from None
+            index = int(spec.getattribute("clfarm:tile") or 0)
+            region = Tile(index, spec.x, spec.y, spec.x + spec.width, spec.y + spec.height)
+            tile = Tile(index, tx0, ty0, tx1, ty1)
+            if not (region.x0 <= tx0 < tx1 <= region.x1 and region.y0 <= ty0 < ty1 <= region.y1):
+                raise ValueError("tile window lies outside the tile EXR's data window")
+            ch = {c: names.index(c) for c in CHANNELS}
+            oy, ox = ty0 - region.y0, tx0 - region.x0
+            inner = px[oy : oy + tile.height, ox : ox + tile.width]
+            return cls(
+                tile=tile,
+                region=region,
+                sum_wl=np.ascontiguousarray(px[..., [ch[c] for c in COLOR]]),
+                sum_w=np.ascontiguousarray(px[..., ch["W"]]),
+                aov_sum=np.ascontiguousarray(inner[..., [ch[c] for c in AOV_CHANNELS]]),
+                aov_count=np.ascontiguousarray(inner[..., ch["count"]]),
+                samples=int(spec.getattribute("clfarm:samples") or 0),
+                seconds=float(spec.getattribute("clfarm:seconds") or 0.0),
+            )
+        finally:
+            inp.close()
+
+    @classmethod
+    def from_exr_bytes(cls, data: bytes) -> "TileResult":
+        fd, tmp = tempfile.mkstemp(suffix=".exr")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+            return cls.read_exr(tmp)
+        finally:
+            os.unlink(tmp)

@@ -1,0 +1,118 @@
+"""The film: resolution, tiling, the reconstruction filter and output options.
+
+Reconstruction is the notes' weighted average
+``I(x, y) = Σ f(x − x_i, y − y_i) L_i / Σ f(x − x_i, y − y_i)``: every
+sample is splatted to all pixels whose centres lie within the filter radius
+(in pixels), so each tile's result covers its pixels plus a margin of
+``ceil(radius)`` pixels, and adding tiles reproduces the untiled image.
+
+Filters (all separable, ``f(x, y) = f1(x)·f1(y)``, zero where |x| or |y|
+exceeds the radius; the integrals are what ``tests/test_filters.py`` checks):
+
+* ``box``      f1 = 1                                  ∫∫ f = (2r)²
+* ``tent``     f1 = 1 − |x|/r                          ∫∫ f = r²
+* ``gaussian`` f1 = max(0, e^{−x²/2σ²} − e^{−r²/2σ²})  ∫ f1 = σ√(2π)·erf(r/(σ√2)) − 2r·e^{−r²/2σ²}
+* ``mitchell`` f1 = M_{B,C}(2x/r), the Mitchell–Netravali cubic on [−2, 2]  ∫∫ f = (r/2)²
+  (it has negative lobes; pixels where Σ f ≤ 0 fall back to 0).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal, Union
+
+from pydantic import Field, ValidationInfo, model_validator
+
+from .limits import limits_of
+from .types import ContractModel
+
+
+class BoxFilter(ContractModel):
+    type: Literal["box"] = "box"
+    radius: float = Field(default=0.5, gt=0.0, le=16.0)
+
+
+class TentFilter(ContractModel):
+    type: Literal["tent"] = "tent"
+    radius: float = Field(default=1.0, gt=0.0, le=16.0)
+
+
+class GaussianFilter(ContractModel):
+    type: Literal["gaussian"] = "gaussian"
+    sigma: float = Field(default=0.5, gt=0.0, le=16.0, description="standard deviation in pixels")
+    radius: float = Field(default=2.0, gt=0.0, le=16.0)
+
+
+class MitchellFilter(ContractModel):
+    type: Literal["mitchell"] = "mitchell"
+    radius: float = Field(default=2.0, gt=0.0, le=16.0)
+    b: float = Field(default=1.0 / 3.0, ge=0.0, le=1.0, description="Mitchell-Netravali B")
+    c: float = Field(default=1.0 / 3.0, ge=0.0, le=1.0, description="Mitchell-Netravali C")
+
+
+Filter = Annotated[
+    Union[BoxFilter, TentFilter, GaussianFilter, MitchellFilter], Field(discriminator="type")
+]
+
+FILTER_CODES = {"box": 0, "tent": 1, "gaussian": 2, "mitchell": 3}
+
+
+def filter_params(f: BoxFilter | TentFilter | GaussianFilter | MitchellFilter) -> tuple[int, float, float, float]:
+    """(code, radius, p0, p1) as the film kernels take them."""
+    if isinstance(f, GaussianFilter):
+        return FILTER_CODES["gaussian"], f.radius, f.sigma, 0.0
+    if isinstance(f, MitchellFilter):
+        return FILTER_CODES["mitchell"], f.radius, f.b, f.c
+    return FILTER_CODES[f.type], f.radius, 0.0, 0.0
+
+
+def filter_margin(f) -> int:
+    """Pixels a tile's result extends past the tile on each side."""
+    return int(math.ceil(f.radius))
+
+
+class Crop(ContractModel):
+    """A pixel rectangle [x0, x1) × [y0, y1) of the film; only it is rendered and stored."""
+
+    x0: int = Field(ge=0)
+    y0: int = Field(ge=0)
+    x1: int = Field(gt=0)
+    y1: int = Field(gt=0)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> "Crop":
+        if self.x1 <= self.x0:
+            raise ValueError("x1: must be greater than x0")
+        if self.y1 <= self.y0:
+            raise ValueError("y1: must be greater than y0")
+        return self
+
+
+class Film(ContractModel):
+    width: int = Field(ge=1, description="pixels")
+    height: int = Field(ge=1, description="pixels")
+    tile_size: int = Field(default=32, ge=4, le=1024, description="tile edge in pixels")
+    filter: Filter = Field(default_factory=GaussianFilter)
+    crop: Crop | None = Field(default=None, description="render only this pixel rectangle")
+    half: bool = Field(default=False, description="store the EXR colour channels as half floats")
+
+    @model_validator(mode="after")
+    def _check_size(self, info: ValidationInfo) -> "Film":
+        limits = limits_of(info)
+        if self.width > limits.max_width:
+            raise ValueError(f"width: {self.width} exceeds the limit max_width={limits.max_width}")
+        if self.height > limits.max_height:
+            raise ValueError(f"height: {self.height} exceeds the limit max_height={limits.max_height}")
+        if self.width * self.height > limits.max_pixels:
+            raise ValueError(
+                f"{self.width}x{self.height} pixels exceeds the limit max_pixels={limits.max_pixels}"
+            )
+        if self.crop is not None and (self.crop.x1 > self.width or self.crop.y1 > self.height):
+            raise ValueError("crop: must lie inside the film (x1 <= width, y1 <= height)")
+        return self
+
+    def window(self) -> tuple[int, int, int, int]:
+        """(x0, y0, x1, y1) of the rendered pixels: the crop, or the whole film."""
+        if self.crop is None:
+            return 0, 0, self.width, self.height
+        return self.crop.x0, self.crop.y0, self.crop.x1, self.crop.y1

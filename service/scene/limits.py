@@ -1,0 +1,39 @@
+"""Size limits a farm enforces on every scene before any kernel runs.
+
+The defaults suit a workstation farm; an operator changes them through the
+settings (`CLFARM_LIMIT_*` environment variables, see `service.settings`).
+Validation receives them in the pydantic validation context, so the
+contract itself imports nothing else of ours.
+"""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo
+
+
+class Limits(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    max_width: int = Field(default=16384, ge=1)
+    max_height: int = Field(default=16384, ge=1)
+    max_pixels: int = Field(default=64 * 1024 * 1024, ge=1)
+    max_spp: int = Field(default=65536, ge=1)
+    max_depth: int = Field(default=1024, ge=1)
+    max_triangles: int = Field(default=20_000_000, ge=1)
+    max_spheres: int = Field(default=1_000_000, ge=0)
+    max_shapes: int = Field(default=100_000, ge=1)
+    max_lights: int = Field(default=10_000, ge=0)
+    max_inline_vertices: int = Field(default=2_000_000, ge=3)
+    max_volume_voxels: int = Field(default=512**3, ge=1)
+    max_photons: int = Field(default=100_000_000, ge=1)
+
+
+DEFAULT_LIMITS = Limits()
+
+
+def limits_of(info: ValidationInfo | None) -> Limits:
+    """The limits passed as ``context={"limits": Limits(...)}``, else the defaults."""
+    ctx = info.context if info is not None else None
+    if isinstance(ctx, dict) and isinstance(ctx.get("limits"), Limits):
+        return ctx["limits"]
+    return DEFAULT_LIMITS

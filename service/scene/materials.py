@@ -1,0 +1,76 @@
+"""Surface materials (BSDFs). Emission is not a material: it belongs to a shape.
+
+* ``diffuse``      Lambertian, f = ρ/π; importance-sampled by a cosine-weighted hemisphere.
+* ``blinn_phong``  f = kd/π + ks·(n+8)/(8π)·(N·H)^n (energy-normalised Blinn-Phong of the
+                   notes); samples the half vector from (n+1)/(2π)·cos^n θ_h, or the diffuse
+                   lobe, chosen by the lobes' weights. kd + ks must not exceed 1 per channel.
+* ``mirror``       ideal specular reflection scaled by ``reflectance``.
+* ``conductor``    ideal specular reflection with the Fresnel reflectance of a metal of
+                   complex index ``eta + i·k`` (per RGB channel), times ``tint``.
+* ``dielectric``   smooth glass: Snell refraction n_i sin θ_i = n_t sin θ_t with Fresnel
+                   reflectance; reflection or refraction chosen with probability F.
+
+``two_sided`` (diffuse, blinn_phong): shade the back face as if it were the front
+(the default, as most users expect); false makes the back face black, as
+Mitsuba's one-sided BSDFs do.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal, Union
+
+from pydantic import Field, model_validator
+
+from .types import RGB, Albedo, ContractModel
+
+
+class Diffuse(ContractModel):
+    type: Literal["diffuse"] = "diffuse"
+    reflectance: Albedo = Field(default=(0.5, 0.5, 0.5), description="linear-RGB albedo")
+    two_sided: bool = True
+
+
+class BlinnPhong(ContractModel):
+    type: Literal["blinn_phong"] = "blinn_phong"
+    kd: Albedo = Field(default=(0.5, 0.5, 0.5), description="diffuse reflectance")
+    ks: Albedo = Field(default=(0.04, 0.04, 0.04), description="specular reflectance")
+    exponent: float = Field(default=64.0, ge=1.0, le=100000.0, description="Blinn-Phong shininess")
+    two_sided: bool = True
+
+    @model_validator(mode="after")
+    def _energy(self) -> "BlinnPhong":
+        for i in range(3):
+            if self.kd[i] + self.ks[i] > 1.0 + 1e-6:
+                raise ValueError(f"ks: kd + ks must be <= 1 in every channel (channel {i} is {self.kd[i] + self.ks[i]:.3g})")
+        return self
+
+
+class Mirror(ContractModel):
+    type: Literal["mirror"] = "mirror"
+    reflectance: Albedo = (1.0, 1.0, 1.0)
+
+
+class Conductor(ContractModel):
+    type: Literal["conductor"] = "conductor"
+    eta: RGB = Field(default=(0.2004, 0.9240, 1.1022), description="real part of the index (default: gold)")
+    k: RGB = Field(default=(3.9129, 2.4528, 2.1421), description="imaginary part (absorption)")
+    tint: Albedo = (1.0, 1.0, 1.0)
+
+    @model_validator(mode="after")
+    def _positive_eta(self) -> "Conductor":
+        if min(self.eta) <= 0.0:
+            raise ValueError("eta: must be > 0 in every channel")
+        return self
+
+
+class Dielectric(ContractModel):
+    type: Literal["dielectric"] = "dielectric"
+    ior: float = Field(default=1.5, gt=1.0, le=10.0, description="interior index of refraction (exterior is 1)")
+    tint: Albedo = Field(default=(1.0, 1.0, 1.0), description="scales reflection and transmission")
+
+
+Material = Annotated[
+    Union[Diffuse, BlinnPhong, Mirror, Conductor, Dielectric], Field(discriminator="type")
+]
+
+MATERIAL_CODES = {"diffuse": 0, "blinn_phong": 1, "mirror": 2, "conductor": 3, "dielectric": 4}

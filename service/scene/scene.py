@@ -1,0 +1,119 @@
+"""The Scene: the one document a job is made of.
+
+A scene is JSON (see ``examples/``). `Scene.model_validate(data, context={"limits": limits})`
+checks it completely: the schema, finite numbers, index ranges, material
+references and the size limits; `validate_scene` does the same and raises
+`SceneError` whose messages name the wrong field, e.g.
+``shapes[3].material.ior: must be > 1``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from typing import Any
+
+from pydantic import Field, ValidationError, ValidationInfo, model_validator
+
+from .camera import Camera
+from .errors import SceneError, format_validation_error
+from .film import Film
+from .integrator import Integrator, PathIntegrator
+from .lights import EnvironmentLight, Light, PointLight
+from .limits import DEFAULT_LIMITS, Limits, limits_of
+from .materials import Diffuse, Material
+from .shapes import Mesh, Shape, Sphere
+from .types import ContractModel
+
+DEFAULT_MATERIAL = "default"
+
+
+class Scene(ContractModel):
+    name: str = Field(default="untitled", max_length=200)
+    camera: Camera
+    film: Film
+    integrator: Integrator = Field(default_factory=PathIntegrator)
+    materials: dict[str, Material] = Field(default_factory=dict)
+    shapes: list[Shape] = Field(default_factory=list)
+    lights: list[Light] = Field(default_factory=list)
+
+    @model_validator(mode="after")
+    def _cross_checks(self, info: ValidationInfo) -> "Scene":
+        limits = limits_of(info)
+        errors: list[tuple[tuple, str]] = []
+        for i, shape in enumerate(self.shapes):
+            if isinstance(shape.material, str):
+                if shape.material not in self.materials and shape.material != DEFAULT_MATERIAL:
+                    known = ", ".join(sorted(self.materials)) or "none defined"
+                    errors.append(((f"shapes[{i}].material",), f"unknown material '{shape.material}' (known: {known})"))
+        if len(self.shapes) > limits.max_shapes:
+            errors.append((("shapes",), f"{len(self.shapes)} shapes exceed the limit max_shapes={limits.max_shapes}"))
+        n_spheres = sum(isinstance(s, Sphere) for s in self.shapes)
+        if n_spheres > limits.max_spheres:
+            errors.append((("shapes",), f"{n_spheres} spheres exceed the limit max_spheres={limits.max_spheres}"))
+        n_tris = self.inline_triangle_count()
+        if n_tris > limits.max_triangles:
+            errors.append((("shapes",), f"{n_tris} triangles exceed the limit max_triangles={limits.max_triangles}"))
+        n_env = sum(isinstance(light, EnvironmentLight) for light in self.lights)
+        if n_env > 1:
+            errors.append((("lights",), "at most one environment light"))
+        if len(self.lights) > limits.max_lights:
+            errors.append((("lights",), f"{len(self.lights)} lights exceed the limit max_lights={limits.max_lights}"))
+        if not self.shapes and not self.lights:
+            errors.append(((), "the scene has no shapes and no lights"))
+        if errors:
+            raise SceneError([f"{loc[0]}: {msg}" if loc else msg for loc, msg in errors])
+        return self
+
+    # -- derived facts -------------------------------------------------------------
+    def material_of(self, shape_index: int):
+        m = self.shapes[shape_index].material
+        if isinstance(m, str):
+            return self.materials.get(m, Diffuse())
+        return m
+
+    def inline_triangle_count(self) -> int:
+        n = 0
+        for s in self.shapes:
+            if isinstance(s, Mesh):
+                n += s.triangle_count() or 0
+            elif s.type in ("rectangle", "quad"):
+                n += 2
+            elif s.type == "box":
+                n += 12
+        return n
+
+    def environment(self) -> EnvironmentLight | None:
+        for light in self.lights:
+            if isinstance(light, EnvironmentLight):
+                return light
+        return None
+
+    def point_lights(self) -> list[PointLight]:
+        return [light for light in self.lights if isinstance(light, PointLight)]
+
+    def asset_refs(self) -> list[tuple[str, str]]:
+        """(path in the scene, sha256) of every asset the scene references."""
+        return [(f"shapes[{i}].asset", s.asset) for i, s in enumerate(self.shapes) if isinstance(s, Mesh) and s.asset]
+
+    def file_refs(self) -> list[tuple[int, str]]:
+        return [(i, s.file) for i, s in enumerate(self.shapes) if isinstance(s, Mesh) and s.file]
+
+    def canonical_json(self) -> str:
+        return json.dumps(self.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+
+    def sha256(self) -> str:
+        return hashlib.sha256(self.canonical_json().encode()).hexdigest()
+
+
+def validate_scene(data: Any, limits: Limits = DEFAULT_LIMITS) -> Scene:
+    """Parse and check a scene; raise `SceneError` whose messages name the wrong field."""
+    if isinstance(data, (str, bytes, bytearray)):
+        try:
+            data = json.loads(data)
+        except json.JSONDecodeError as e:
+            raise SceneError([f"scene is not valid JSON: {e.msg} at line {e.lineno} column {e.colno}"]) from None
+    try:
+        return Scene.model_validate(data, context={"limits": limits})
+    except ValidationError as e:
+        raise SceneError(format_validation_error(e, data)) from None

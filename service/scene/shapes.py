@@ -1,0 +1,160 @@
+"""Shapes: triangle meshes, analytic spheres, rectangles, quads and boxes.
+
+Every shape has a ``material`` (the name of an entry of ``Scene.materials``, or
+an inline material), an optional ``transform`` (see `transforms`), and an
+optional ``emission`` radiance (linear RGB, W·sr⁻¹·m⁻²) that turns it into an
+area light. Emission leaves the front side only (along the shape normal)
+unless ``emission_two_sided`` is set. ``flip_normals`` turns the front side
+around.
+
+* ``mesh``       inline ``vertices`` + ``indices`` (+ optional per-vertex ``normals``), or a
+                 Wavefront OBJ / PLY ``file`` (a path relative to the scene file), or a
+                 farm ``asset`` (its sha256, with ``format``). Triangles wind
+                 counter-clockwise about their normal.
+* ``sphere``     ``center``, ``radius``; a transform may move, rotate and scale it uniformly.
+* ``rectangle``  the square [−1, 1]² in the z = 0 plane, normal +z, placed by ``transform``.
+* ``quad``       four explicit corners p0 p1 p2 p3 (counter-clockwise about the normal).
+* ``box``        the axis-aligned box [min, max] (default [−1, 1]³), outward normals, then
+                 ``transform``.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Annotated, Literal, Union
+
+import numpy as np
+from pydantic import Discriminator, Field, Tag, ValidationInfo, field_validator, model_validator
+
+from .limits import limits_of
+from .materials import Material
+from .transforms import TransformStep, compose
+from .types import RGB, ContractModel, Vec3
+
+SHA256 = re.compile(r"^[0-9a-f]{64}$")
+
+
+class ShapeBase(ContractModel):
+    material: Annotated[
+        Union[Annotated[str, Tag("name")], Annotated[Material, Tag("inline")]],
+        Discriminator(lambda v: "name" if isinstance(v, str) else "inline"),
+    ] = Field(default="default", description="material name or inline material")
+    emission: RGB | None = Field(default=None, description="emitted radiance; makes the shape an area light")
+    emission_two_sided: bool = False
+    flip_normals: bool = False
+    transform: list[TransformStep] | None = Field(default=None, description="steps applied in order")
+    name: str | None = Field(default=None, max_length=200)
+
+    def matrix(self) -> np.ndarray:
+        return compose(self.transform)
+
+    def is_emitter(self) -> bool:
+        return self.emission is not None and max(self.emission) > 0.0
+
+
+class Mesh(ShapeBase):
+    type: Literal["mesh"] = "mesh"
+    vertices: list[Vec3] | None = None
+    indices: list[tuple[int, int, int]] | None = None
+    normals: list[Vec3] | None = Field(default=None, description="per-vertex normals (smooth shading)")
+    file: str | None = Field(default=None, max_length=4096, description="OBJ or PLY path, relative to the scene file")
+    asset: str | None = Field(default=None, description="sha256 of an uploaded OBJ or PLY asset")
+    format: Literal["obj", "ply"] | None = Field(default=None, description="file format of `file` or `asset`")
+
+    @field_validator("asset")
+    @classmethod
+    def _sha256(cls, v: str | None) -> str | None:
+        if v is not None and not SHA256.match(v):
+            raise ValueError("must be a lowercase hex sha256 (64 characters)")
+        return v
+
+    @model_validator(mode="after")
+    def _check(self, info: ValidationInfo) -> "Mesh":
+        sources = [self.vertices is not None, self.file is not None, self.asset is not None]
+        if sum(sources) != 1:
+            raise ValueError("give exactly one of vertices+indices, file or asset")
+        if self.asset is not None and self.format is None:
+            raise ValueError("format: is required with asset (obj or ply)")
+        if self.file is not None and self.format is None:
+            suffix = self.file.rsplit(".", 1)[-1].lower() if "." in self.file else ""
+            if suffix not in ("obj", "ply"):
+                raise ValueError("file: must end in .obj or .ply, or give format")
+            self.format = suffix  # type: ignore[assignment]
+        if self.vertices is not None:
+            limits = limits_of(info)
+            if self.indices is None or len(self.indices) == 0:
+                raise ValueError("indices: a mesh needs at least one triangle")
+            if len(self.vertices) < 3:
+                raise ValueError("vertices: a mesh needs at least 3 vertices")
+            if len(self.vertices) > limits.max_inline_vertices:
+                raise ValueError(
+                    f"vertices: {len(self.vertices)} exceeds the limit max_inline_vertices={limits.max_inline_vertices}"
+                )
+            idx = np.asarray(self.indices, dtype=np.int64)
+            bad = np.nonzero((idx < 0) | (idx >= len(self.vertices)))
+            if bad[0].size:
+                t, c = int(bad[0][0]), int(bad[1][0])
+                raise ValueError(
+                    f"indices[{t}][{c}]: {int(idx[t, c])} is out of range (the mesh has {len(self.vertices)} vertices)"
+                )
+            if self.normals is not None and len(self.normals) != len(self.vertices):
+                raise ValueError("normals: must have one entry per vertex")
+        elif self.indices is not None or self.normals is not None:
+            raise ValueError("indices and normals go with inline vertices only")
+        return self
+
+    def triangle_count(self) -> int | None:
+        return len(self.indices) if self.indices is not None else None
+
+
+class Sphere(ShapeBase):
+    type: Literal["sphere"] = "sphere"
+    center: Vec3 = (0.0, 0.0, 0.0)
+    radius: float = Field(default=1.0, gt=0.0)
+
+    @model_validator(mode="after")
+    def _uniform_scale(self) -> "Sphere":
+        m = self.matrix()[:3, :3]
+        s = np.linalg.svd(m, compute_uv=False)
+        if s.max() - s.min() > 1e-6 * s.max():
+            raise ValueError("transform: a sphere accepts only uniform scale (use a mesh for an ellipsoid)")
+        return self
+
+    def world_center_radius(self) -> tuple[np.ndarray, float]:
+        m = self.matrix()
+        c = m[:3, :3] @ np.asarray(self.center) + m[:3, 3]
+        scale = float(np.linalg.svd(m[:3, :3], compute_uv=False).max())
+        return c, self.radius * scale
+
+
+class Rectangle(ShapeBase):
+    type: Literal["rectangle"] = "rectangle"
+
+
+class Quad(ShapeBase):
+    type: Literal["quad"] = "quad"
+    vertices: tuple[Vec3, Vec3, Vec3, Vec3] = Field(description="p0 p1 p2 p3, counter-clockwise about the normal")
+
+    @model_validator(mode="after")
+    def _non_degenerate(self) -> "Quad":
+        p = np.asarray(self.vertices, dtype=np.float64)
+        n = np.cross(p[1] - p[0], p[2] - p[0]) + np.cross(p[2] - p[0], p[3] - p[0])
+        if np.linalg.norm(n) < 1e-12:
+            raise ValueError("vertices: the quad has zero area")
+        return self
+
+
+class Box(ShapeBase):
+    type: Literal["box"] = "box"
+    min: Vec3 = (-1.0, -1.0, -1.0)
+    max: Vec3 = (1.0, 1.0, 1.0)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> "Box":
+        for i, axis in enumerate("xyz"):
+            if self.max[i] <= self.min[i]:
+                raise ValueError(f"max: {axis} must be greater than min {axis}")
+        return self
+
+
+Shape = Annotated[Union[Mesh, Sphere, Rectangle, Quad, Box], Field(discriminator="type")]

@@ -1,0 +1,94 @@
+"""The reconstruction filters of kernels/film/filters.cl, evaluated on the device.
+
+Each filter integrates to the value service/scene/film.py documents (checked
+against closed forms computed here independently), is zero at and past its
+radius, and matches the filter Mitsuba's reference uses (the Gaussian's
+evaluated samples in ../shared/reference/cornell-box.json).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import special
+
+import kernels
+from service.scene.film import BoxFilter, GaussianFilter, MitchellFilter, TentFilter, filter_params
+
+KERNEL = r"""
+#include "film/filters.cl"
+__kernel void eval_filter(int type, float r, float p0, float p1, int n, __global const float* x, __global float* out) {
+    int i = get_global_id(0);
+    if (i < n) out[i] = filter1(type, r, p0, p1, x[i]);
+}
+"""
+
+REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "cornell-box.json"
+
+
+@pytest.fixture(scope="module")
+def eval_filter(device):
+    import pyopencl as cl
+    import pyopencl.array as cla
+
+    kernel = cl.Kernel(device.program(kernels.source_from_text(KERNEL)), "eval_filter")
+
+    def run(f, x):
+        code, r, p0, p1 = filter_params(f)
+        xs = cla.to_device(device.queue, np.ascontiguousarray(x, np.float32))
+        out = cla.empty_like(xs)
+        kernel(device.queue, (device.global_size(len(x)),), (device.local_size,), np.int32(code), np.float32(r),
+               np.float32(p0), np.float32(p1), np.int32(len(x)), xs.data, out.data)
+        return out.get().astype(np.float64)
+
+    return run
+
+
+def gaussian_integral_1d(sigma, r):
+    return sigma * math.sqrt(2 * math.pi) * special.erf(r / (sigma * math.sqrt(2))) - 2 * r * math.exp(-r * r / (2 * sigma * sigma))
+
+
+CASES = [
+    (BoxFilter(radius=0.5), (2 * 0.5) ** 2),
+    (BoxFilter(radius=1.5), (2 * 1.5) ** 2),
+    (TentFilter(radius=1.0), 1.0**2),
+    (TentFilter(radius=2.5), 2.5**2),
+    (GaussianFilter(sigma=0.5, radius=2.0), gaussian_integral_1d(0.5, 2.0) ** 2),
+    (GaussianFilter(sigma=1.0, radius=1.5), gaussian_integral_1d(1.0, 1.5) ** 2),
+    (MitchellFilter(radius=2.0), (2.0 / 2) ** 2),
+    (MitchellFilter(radius=3.0, b=0.0, c=0.5), (3.0 / 2) ** 2),
+]
+
+
+@pytest.mark.parametrize("f,expected", CASES, ids=[f"{c[0].type}-r{c[0].radius}" for c in CASES])
+def test_filter_integral_and_support(eval_filter, f, expected):
+    r = f.radius
+    # Midpoint rule on a fine grid over [-r, r): exact for box and tent up to the grid, O(h^2) otherwise.
+    n = 200_000
+    h = 2 * r / n
+    x = -r + (np.arange(n) + 0.5) * h
+    w = eval_filter(f, x)
+    integral_2d = (w.sum() * h) ** 2  # separable
+    assert integral_2d == pytest.approx(expected, rel=2e-4)
+    outside = np.concatenate([np.linspace(r, r + 3, 1000), -np.linspace(r + 1e-4, r + 3, 1000)])
+    assert np.all(eval_filter(f, outside) == 0.0), "filter is non-zero at or past its radius"
+
+
+def test_gaussian_matches_mitsuba_reference(eval_filter):
+    ref = json.loads(REFERENCE.read_text())["film"]["rfilter"]
+    f = GaussianFilter(sigma=ref["stddev"], radius=ref["radius"])
+    xs = np.array([float(k) for k in ref["eval_samples"]])
+    expected = np.array(list(ref["eval_samples"].values()))
+    # Mitsuba's table ends at x = r where our half-open support is already 0 (its value there is 2e-6).
+    got = eval_filter(f, xs)
+    np.testing.assert_allclose(got[:-1], expected[:-1], rtol=2e-3)
+    assert got[-1] == 0.0 and expected[-1] < 1e-5
+
+
+def test_mitchell_has_negative_lobes(eval_filter):
+    w = eval_filter(MitchellFilter(radius=2.0), np.linspace(-2, 2, 4001))
+    assert w.min() < 0.0 and w.max() == pytest.approx(8.0 / 9.0, rel=1e-4)  # M(0) = (6 - 2B)/6

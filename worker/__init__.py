@@ -1,0 +1,1 @@
+"""clfarm compute plane: OpenCL device setup, BVH, scene upload, integrators and film."""

@@ -1,0 +1,44 @@
+"""Where a worker finds the files a scene names.
+
+A scene given on the command line names meshes by path (``file``, relative to
+the scene file's folder); a scene submitted to the farm names them by sha256
+(``asset``), and a worker fetches those from the API (and caches them on
+disk). `AssetSource` is what the renderer asks, whichever it is.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+from typing import Callable
+
+
+class AssetError(RuntimeError):
+    pass
+
+
+class AssetSource:
+    """Resolves mesh files by path (relative to ``base_dir``) and assets by sha256 (``fetch``)."""
+
+    def __init__(self, base_dir: str | Path | None = None, fetch: Callable[[str], bytes] | None = None):
+        self.base_dir = Path(base_dir) if base_dir is not None else None
+        self._fetch = fetch
+
+    def file_bytes(self, name: str) -> bytes:
+        path = Path(name)
+        if not path.is_absolute():
+            if self.base_dir is None:
+                raise AssetError(f"relative mesh path {name!r} but no scene folder to resolve it against")
+            path = self.base_dir / path
+        try:
+            return path.read_bytes()
+        except OSError as e:
+            raise AssetError(f"cannot read mesh file {path}: {e.strerror}") from None
+
+    def asset_bytes(self, sha256: str) -> bytes:
+        if self._fetch is None:
+            raise AssetError(f"scene references asset {sha256} but no farm is connected to fetch it")
+        data = self._fetch(sha256)
+        if hashlib.sha256(data).hexdigest() != sha256:
+            raise AssetError(f"asset {sha256}: fetched bytes do not match their hash")
+        return data

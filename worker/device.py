@@ -1,0 +1,105 @@
+"""OpenCL device setup: pick the platform by a setting, one context and queue per process.
+
+PoCL compiles slowly the first time, so the binary cache must persist:
+``POCL_CACHE_DIR`` is set (to the ``pocl_cache_dir`` setting) before
+pyopencl is imported. Programs are built once per process and source text
+(`Device.program`), never inside a per-tile loop.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from dataclasses import dataclass, field
+
+from service.settings import Settings, get_settings
+
+
+def _prepare_environment(settings: Settings) -> None:
+    cache = str(settings.pocl_cache_dir)
+    os.environ.setdefault("POCL_CACHE_DIR", cache)
+    os.makedirs(os.environ["POCL_CACHE_DIR"], exist_ok=True)
+
+
+class DeviceError(RuntimeError):
+    pass
+
+
+@dataclass
+class Device:
+    """An OpenCL context, queue and program cache on one device."""
+
+    ctx: object
+    queue: object
+    device: object
+    platform_name: str
+    local_size: int
+    _programs: dict = field(default_factory=dict)
+    _lock: threading.Lock = field(default_factory=threading.Lock)
+
+    @property
+    def name(self) -> str:
+        return self.device.name.strip()
+
+    @property
+    def compute_units(self) -> int:
+        return int(self.device.max_compute_units)
+
+    def description(self) -> str:
+        return f"{self.name} ({self.compute_units} CU) on {self.platform_name}"
+
+    def program(self, text: str, options: tuple[str, ...] = ()):
+        """Build (once per process) and return the program for this source text."""
+        import pyopencl as cl
+
+        key = (text, options)
+        with self._lock:
+            prog = self._programs.get(key)
+            if prog is None:
+                try:
+                    prog = cl.Program(self.ctx, text).build(options=list(options))
+                except cl.RuntimeError as e:  # build log in the message
+                    raise DeviceError(f"OpenCL program failed to build: {e}") from e
+                self._programs[key] = prog
+            return prog
+
+    def global_size(self, n: int) -> int:
+        """n rounded up to a multiple of the local size (kernels guard the tail)."""
+        ls = self.local_size
+        return max(ls, (n + ls - 1) // ls * ls)
+
+
+_default: Device | None = None
+_default_lock = threading.Lock()
+
+
+def open_device(settings: Settings | None = None) -> Device:
+    settings = settings or get_settings()
+    _prepare_environment(settings)
+    import pyopencl as cl
+
+    platforms = cl.get_platforms()
+    wanted = settings.opencl_platform.lower()
+    matches = [p for p in platforms if wanted in p.name.lower() or wanted in p.vendor.lower()]
+    if not matches:
+        names = ", ".join(repr(p.name) for p in platforms) or "none"
+        raise DeviceError(f"no OpenCL platform matches opencl_platform={settings.opencl_platform!r} (found: {names})")
+    platform = matches[0]
+    devices = platform.get_devices()
+    if settings.opencl_device:
+        devices = [d for d in devices if settings.opencl_device.lower() in d.name.lower()]
+    if not devices:
+        raise DeviceError(f"platform {platform.name!r} has no device matching {settings.opencl_device!r}")
+    dev = devices[0]
+    ctx = cl.Context([dev])
+    queue = cl.CommandQueue(ctx)
+    return Device(ctx=ctx, queue=queue, device=dev, platform_name=f"{platform.name} {platform.version}".strip(), local_size=settings.local_size)
+
+
+def default_device() -> Device:
+    """The process-wide device (one context per worker process)."""
+    global _default
+    with _default_lock:
+        if _default is None:
+            _default = open_device()
+        return _default

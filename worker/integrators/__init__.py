@@ -1,0 +1,1 @@
+"""Host drivers of the device integrators (kernels/integrators/*.cl)."""

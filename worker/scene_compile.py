@@ -1,0 +1,301 @@
+"""Scene → flat arrays for the device (the layouts of kernels/integrators/scene_data.cl).
+
+Everything becomes world space here, once per job: meshes are loaded and
+transformed (points by M, normals by the inverse transpose of M, winding
+swapped when M mirrors), rectangles / quads / boxes become triangles,
+spheres get world centres and radii, materials become four float4 each, and
+every emitting triangle or sphere becomes a light whose selection
+probability is proportional to its power.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from service.scene import Scene
+from service.scene.materials import MATERIAL_CODES, BlinnPhong, Conductor, Dielectric, Diffuse, Mirror
+from service.scene.meshfile import load_mesh
+from service.scene.shapes import Box, Mesh, Quad, Rectangle, Sphere
+from service.scene.transforms import transform_normals, transform_points
+
+from .assets import AssetSource
+
+LIGHT_TRIANGLE, LIGHT_SPHERE, LIGHT_POINT, LIGHT_ENVIRONMENT = 0, 1, 2, 3
+PRIM_FLAG_EMIT_TWO_SIDED, PRIM_FLAG_FLIPPED = 1, 2
+MAT_FLAG_TWO_SIDED = 1
+
+_BOX_QUADS = np.array(
+    [
+        [(0, 0, 0), (0, 0, 1), (0, 1, 1), (0, 1, 0)],  # -x
+        [(1, 0, 0), (1, 1, 0), (1, 1, 1), (1, 0, 1)],  # +x
+        [(0, 0, 0), (1, 0, 0), (1, 0, 1), (0, 0, 1)],  # -y
+        [(0, 1, 0), (0, 1, 1), (1, 1, 1), (1, 1, 0)],  # +y
+        [(0, 0, 0), (0, 1, 0), (1, 1, 0), (1, 0, 0)],  # -z
+        [(0, 0, 1), (1, 0, 1), (1, 1, 1), (0, 1, 1)],  # +z
+    ],
+    dtype=np.float64,
+)  # each face counter-clockwise seen from outside
+_RECT = np.array([(-1, -1, 0), (1, -1, 0), (1, 1, 0), (-1, 1, 0)], dtype=np.float64)
+_QUAD_TRIS = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.int64)
+
+
+@dataclass
+class CompiledScene:
+    triangles: np.ndarray      # (n, 3, 3) float32 world-space vertices
+    tri_normals: np.ndarray    # (n, 3, 4) float32, w = 1 where shading normals exist
+    tri_info: np.ndarray       # (n, 4) int32: material, light, emission, flags
+    spheres: np.ndarray        # (m, 4) float32: centre, radius
+    sphere_info: np.ndarray    # (m, 4) int32
+    materials: np.ndarray      # (k, 4, 4) float32
+    emissions: np.ndarray      # (e, 4) float32
+    lights: np.ndarray         # (l, 3, 4) float32
+    light_cdf: np.ndarray      # (l,) float32
+    env_light: int             # index in lights, or -1
+    camera: dict = field(default_factory=dict)
+    shape_of_triangle: np.ndarray | None = None  # (n,) int32: which scene shape made each triangle
+
+    @property
+    def n_lights(self) -> int:
+        return int(self.lights.shape[0])
+
+
+def material_record(m) -> np.ndarray:
+    rec = np.zeros((4, 4), np.float32)
+    rec[0, 0] = MATERIAL_CODES[m.type]
+    if isinstance(m, Diffuse):
+        rec[0, 1] = MAT_FLAG_TWO_SIDED if m.two_sided else 0
+        rec[1, :3] = m.reflectance
+    elif isinstance(m, BlinnPhong):
+        rec[0, 1] = MAT_FLAG_TWO_SIDED if m.two_sided else 0
+        rec[0, 2] = m.exponent
+        rec[1, :3] = m.kd
+        rec[2, :3] = m.ks
+    elif isinstance(m, Mirror):
+        rec[0, 1] = MAT_FLAG_TWO_SIDED
+        rec[1, :3] = m.reflectance
+    elif isinstance(m, Conductor):
+        rec[0, 1] = MAT_FLAG_TWO_SIDED
+        rec[1, :3] = m.eta
+        rec[2, :3] = m.k
+        rec[3, :3] = m.tint
+    elif isinstance(m, Dielectric):
+        rec[0, 1] = MAT_FLAG_TWO_SIDED
+        rec[0, 2] = m.ior
+        rec[1, :3] = m.tint
+    else:  # pragma: no cover - the contract admits no other type
+        raise ValueError(f"unknown material type {m.type}")
+    return rec
+
+
+def luminance(rgb) -> float:
+    return 0.2126 * rgb[0] + 0.7152 * rgb[1] + 0.0722 * rgb[2]
+
+
+def _shape_triangles(shape, assets: AssetSource) -> tuple[np.ndarray, np.ndarray | None]:
+    """(n, 3, 3) object-space triangles and optional (n, 3, 3) vertex normals."""
+    if isinstance(shape, Mesh):
+        if shape.vertices is not None:
+            v = np.asarray(shape.vertices, np.float64)
+            f = np.asarray(shape.indices, np.int64)
+            n = np.asarray(shape.normals, np.float64) if shape.normals is not None else None
+        else:
+            data = assets.file_bytes(shape.file) if shape.file else assets.asset_bytes(shape.asset)
+            mesh = load_mesh(data, shape.format)
+            v, f, n = mesh.vertices, mesh.faces, mesh.normals
+        return v[f], (n[f] if n is not None else None)
+    if isinstance(shape, Rectangle):
+        return _RECT[_QUAD_TRIS], None
+    if isinstance(shape, Quad):
+        return np.asarray(shape.vertices, np.float64)[_QUAD_TRIS], None
+    if isinstance(shape, Box):
+        lo, hi = np.asarray(shape.min), np.asarray(shape.max)
+        corners = lo + _BOX_QUADS * (hi - lo)
+        return corners[:, _QUAD_TRIS].reshape(-1, 3, 3), None
+    raise TypeError(type(shape))
+
+
+def compile_scene(scene: Scene, assets: AssetSource | None = None) -> CompiledScene:
+    assets = assets or AssetSource()
+    # -- materials: named ones first, then the implicit default, then inline ones --------
+    records: list[np.ndarray] = []
+    named: dict[str, int] = {}
+    for name, m in scene.materials.items():
+        named[name] = len(records)
+        records.append(material_record(m))
+
+    def material_index(shape) -> int:
+        m = shape.material
+        if isinstance(m, str):
+            if m not in named:  # only "default" can be missing (validated)
+                named[m] = len(records)
+                records.append(material_record(Diffuse()))
+            return named[m]
+        records.append(material_record(m))
+        return len(records) - 1
+
+    tri_chunks, nrm_chunks, info_chunks, owner_chunks = [], [], [], []
+    spheres, sphere_info = [], []
+    emissions: list[tuple[float, float, float]] = []
+    for si, shape in enumerate(scene.shapes):
+        mat = material_index(shape)
+        emission = -1
+        flags = PRIM_FLAG_EMIT_TWO_SIDED if shape.emission_two_sided else 0
+        if shape.is_emitter():
+            emission = len(emissions)
+            emissions.append(shape.emission)
+        if isinstance(shape, Sphere):
+            c, r = shape.world_center_radius()
+            spheres.append((*c, r))
+            sphere_info.append((mat, -1, emission, flags | (PRIM_FLAG_FLIPPED if shape.flip_normals else 0)))
+            continue
+        tris, nrms = _shape_triangles(shape, assets)
+        m = shape.matrix()
+        world = transform_points(m, tris.reshape(-1, 3)).reshape(-1, 3, 3)
+        normals = None
+        if nrms is not None:
+            normals = transform_normals(m, nrms.reshape(-1, 3)).reshape(-1, 3, 3)
+        # A mirroring transform reverses the winding; swap to keep the front side where M sends it.
+        flip = (np.linalg.det(m[:3, :3]) < 0) != shape.flip_normals
+        if flip:
+            world = world[:, [0, 2, 1]]
+            if normals is not None:
+                normals = normals[:, [0, 2, 1]]
+        if shape.flip_normals and normals is not None:
+            normals = -normals
+        nrm4 = np.zeros((len(world), 3, 4), np.float32)
+        if normals is not None:
+            nrm4[..., :3] = normals
+            nrm4[..., 3] = 1.0
+        tri_chunks.append(world.astype(np.float32))
+        nrm_chunks.append(nrm4)
+        info = np.empty((len(world), 4), np.int32)
+        info[:] = (mat, -1, emission, flags)
+        info_chunks.append(info)
+        owner_chunks.append(np.full(len(world), si, np.int32))
+
+    triangles = np.concatenate(tri_chunks) if tri_chunks else np.zeros((0, 3, 3), np.float32)
+    tri_normals = np.concatenate(nrm_chunks) if nrm_chunks else np.zeros((0, 3, 4), np.float32)
+    tri_info = np.concatenate(info_chunks) if info_chunks else np.zeros((0, 4), np.int32)
+    owner = np.concatenate(owner_chunks) if owner_chunks else np.zeros((0,), np.int32)
+    spheres_a = np.asarray(spheres, np.float32).reshape(-1, 4)
+    sphere_info_a = np.asarray(sphere_info, np.int32).reshape(-1, 4)
+    emissions_a = np.zeros((len(emissions), 4), np.float32)
+    if emissions:
+        emissions_a[:, :3] = emissions
+
+    lights, power = _lights(scene, triangles, tri_info, spheres_a, sphere_info_a, emissions_a)
+    env = -1
+    for i, rec in enumerate(lights):
+        if int(rec[0, 0]) == LIGHT_ENVIRONMENT:
+            env = i
+    total = float(power.sum())
+    if len(lights) and total > 0.0:
+        pmf = power / total
+        cdf = np.cumsum(pmf)
+        cdf[-1] = 1.0 + 1e-6  # every u in [0, 1) selects some light
+        lights[:, 0, 3] = pmf
+    else:
+        cdf = np.zeros(len(lights))
+    return CompiledScene(
+        triangles=triangles,
+        tri_normals=tri_normals,
+        tri_info=tri_info,
+        spheres=spheres_a,
+        sphere_info=sphere_info_a,
+        materials=np.asarray(records, np.float32).reshape(-1, 4, 4) if records else np.zeros((1, 4, 4), np.float32),
+        emissions=emissions_a,
+        lights=lights,
+        light_cdf=cdf.astype(np.float32),
+        env_light=env,
+        camera=camera_vectors(scene),
+        shape_of_triangle=owner,
+    )
+
+
+def _lights(scene, triangles, tri_info, spheres, sphere_info, emissions):
+    """Light records and their powers; fills the light column of tri_info / sphere_info."""
+    recs, power = [], []
+    emit_tris = np.nonzero(tri_info[:, 2] >= 0)[0]
+    if emit_tris.size:
+        t = triangles[emit_tris].astype(np.float64)
+        area = 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+        le = emissions[tri_info[emit_tris, 2], :3].astype(np.float64)
+        sides = np.where(tri_info[emit_tris, 3] & PRIM_FLAG_EMIT_TWO_SIDED, 2.0, 1.0)
+        lum = 0.2126 * le[:, 0] + 0.7152 * le[:, 1] + 0.0722 * le[:, 2]
+        rec = np.zeros((emit_tris.size, 3, 4), np.float32)
+        rec[:, 0, 0] = LIGHT_TRIANGLE
+        rec[:, 0, 1] = emit_tris
+        rec[:, 0, 2] = tri_info[emit_tris, 3]
+        rec[:, 1, :3] = le
+        rec[:, 1, 3] = area
+        tri_info[emit_tris, 1] = np.arange(emit_tris.size, dtype=np.int32)
+        recs.append(rec)
+        power.append(lum * area * math.pi * sides)
+    base = sum(len(r) for r in recs)
+    for i in np.nonzero(sphere_info[:, 2] >= 0)[0] if len(sphere_info) else []:
+        r = float(spheres[i, 3])
+        le = emissions[sphere_info[i, 2], :3]
+        area = 4.0 * math.pi * r * r
+        rec = np.zeros((1, 3, 4), np.float32)
+        rec[0, 0, :3] = (LIGHT_SPHERE, i, sphere_info[i, 3])
+        rec[0, 1, :3] = le
+        rec[0, 1, 3] = area
+        sphere_info[i, 1] = base
+        base += 1
+        recs.append(rec)
+        sides = 2.0 if sphere_info[i, 3] & PRIM_FLAG_EMIT_TWO_SIDED else 1.0
+        power.append(np.array([luminance(le) * area * math.pi * sides]))
+    for light in scene.point_lights():
+        rec = np.zeros((1, 3, 4), np.float32)
+        rec[0, 0, 0] = LIGHT_POINT
+        rec[0, 1, :3] = light.intensity
+        rec[0, 2, :3] = light.position
+        recs.append(rec)
+        power.append(np.array([4.0 * math.pi * luminance(light.intensity)]))
+    env = scene.environment()
+    if env is not None and max(env.radiance) > 0.0:
+        lo, hi = _bounds(triangles, spheres)
+        radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-3)
+        rec = np.zeros((1, 3, 4), np.float32)
+        rec[0, 0, 0] = LIGHT_ENVIRONMENT
+        rec[0, 1, :3] = env.radiance
+        recs.append(rec)
+        # pbrt's estimate of an infinite light's power: 4 pi^2 R^2 L over the scene's bounding sphere.
+        power.append(np.array([4.0 * math.pi * math.pi * radius * radius * luminance(env.radiance)]))
+    if not recs:
+        return np.zeros((0, 3, 4), np.float32), np.zeros(0)
+    return np.concatenate(recs).astype(np.float32), np.concatenate(power)
+
+
+def _bounds(triangles: np.ndarray, spheres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    if len(triangles):
+        lo = np.minimum(lo, triangles.reshape(-1, 3).min(0))
+        hi = np.maximum(hi, triangles.reshape(-1, 3).max(0))
+    if len(spheres):
+        lo = np.minimum(lo, (spheres[:, :3] - spheres[:, 3:]).min(0))
+        hi = np.maximum(hi, (spheres[:, :3] + spheres[:, 3:]).max(0))
+    if not np.all(np.isfinite(lo)):
+        return np.zeros(3), np.zeros(3)
+    return lo, hi
+
+
+def camera_vectors(scene: Scene) -> dict:
+    """The pinhole camera's kernel arguments (see kernels/camera/pinhole.cl)."""
+    cam, film = scene.camera, scene.film
+    right, up, back = cam.basis()
+    t = cam.tan_half_fov()
+    aspect = film.width / film.height
+
+    def f4(v):
+        return np.array([v[0], v[1], v[2], 0.0], np.float32)
+
+    return {
+        "origin": f4(cam.eye),
+        "right": f4(right * t * aspect),
+        "up": f4(up * t),
+        "forward": f4(-back),
+    }
