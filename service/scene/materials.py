@@ -52,8 +52,9 @@ class Mirror(ContractModel):
 
 class Conductor(ContractModel):
     type: Literal["conductor"] = "conductor"
-    eta: RGB = Field(default=(0.2004, 0.9240, 1.1022), description="real part of the index (default: gold)")
-    k: RGB = Field(default=(3.9129, 2.4528, 2.1421), description="imaginary part (absorption)")
+    # Default: gold at the RGB primaries' wavelengths (the values Mitsuba's "Au" reduces to).
+    eta: RGB = Field(default=(0.143119, 0.374957, 1.44248), description="real part of the complex index")
+    k: RGB = Field(default=(3.98316, 2.38572, 1.60322), description="imaginary part (absorption)")
     tint: Albedo = (1.0, 1.0, 1.0)
 
     @model_validator(mode="after")
