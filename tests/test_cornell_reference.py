@@ -47,11 +47,13 @@ def test_channel_means_agree(ours_and_reference):
     np.testing.assert_allclose(ours.mean(axis=(0, 1)), ref.mean(axis=(0, 1)), rtol=5e-3)
 
 
-@pytest.mark.parametrize("k,mean_tol,max_tol", [(8, 0.02, 0.2), (16, 0.01, 0.08)])
+# Seeds 0-3 gave means 0.0058-0.0061 / 0.0030-0.0032 and maxima 0.052-0.067 / 0.025-0.027.
+@pytest.mark.parametrize("k,mean_tol,max_tol", [(8, 0.009, 0.1), (16, 0.005, 0.04)])
 def test_block_errors_are_noise_sized(ours_and_reference, k, mean_tol, max_tol):
     ours, ref = ours_and_reference
     bo, br = blocks(ours, k), blocks(ref, k)
-    rel = np.abs(bo - br) / np.maximum(br, 1e-2)
+    # Relative error, softened by 0.05 so that the darkest channels (0.01-0.04) do not dominate.
+    rel = np.abs(bo - br) / (br + 0.05)
     assert rel.mean() < mean_tol, f"mean relative error of {k}x{k} blocks: {rel.mean():.4f}"
     assert rel.max() < max_tol, f"worst {k}x{k} block: {rel.max():.4f}"
 

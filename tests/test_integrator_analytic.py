@@ -36,19 +36,23 @@ def inside_sphere_scene(**kw):
     )
 
 
-def test_closed_emitting_sphere_is_one_everywhere():
-    img = render(inside_sphere_scene(sphere={"emission": 0.5}, spp=64))
-    rgb = img.rgba[..., :3]
+def assert_uniformly_one(rgb):
+    # Seeds 0-3 at 128 spp: |mean - 1| <= 0.003, 95th percentile of |L - 1| <= 0.074, max <= 0.141.
+    err = np.abs(rgb - 1.0)
     assert rgb.mean() == pytest.approx(1.0, rel=0.01)
-    assert np.abs(rgb - 1.0).max() < 0.15
+    assert np.quantile(err, 0.95) < 0.1
+    assert err.max() < 0.2
+
+
+def test_closed_emitting_sphere_is_one_everywhere():
+    img = render(inside_sphere_scene(sphere={"emission": 0.5}, spp=128))
+    assert_uniformly_one(img.rgba[..., :3])
     np.testing.assert_allclose(img.rgba[..., 3], 1.0)
 
 
 def test_point_light_in_closed_sphere():
-    img = render(inside_sphere_scene(lights=[{"type": "point", "position": [0, 0, 0], "intensity": math.pi}], spp=64))
-    rgb = img.rgba[..., :3]
-    assert rgb.mean() == pytest.approx(1.0, rel=0.01)
-    assert np.abs(rgb - 1.0).max() < 0.15
+    img = render(inside_sphere_scene(lights=[{"type": "point", "position": [0, 0, 0], "intensity": math.pi}], spp=128))
+    assert_uniformly_one(img.rgba[..., :3])
 
 
 FURNACE = [

@@ -2,6 +2,57 @@
 #ifndef CORE_MATH_CL
 #define CORE_MATH_CL
 
+// PoCL 3.0 (the PyPI build) leaves its builtin library out of line in a large
+// kernel: every dot() or normalize() was a call (perf: ~15 % of a bounce). These
+// are our own inline versions, overloaded like the builtins, and the builtin names
+// (macros in PoCL's _builtin_renames.h) point at them. (Forcing *all* inline
+// functions inline as well gained 3-7 % but made LLVM overflow an 8 MB stack while
+// compiling the work-group function: not worth the fragility.)
+#define OVL inline __attribute__((overloadable))
+OVL float cl_dot(float2 a, float2 b) { return a.x * b.x + a.y * b.y; }
+OVL float cl_dot(float3 a, float3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+OVL float cl_dot(float4 a, float4 b) { return a.x * b.x + a.y * b.y + a.z * b.z + a.w * b.w; }
+OVL float cl_sqrt(float x) { return __builtin_sqrtf(x); }
+OVL float cl_rsqrt(float x) { return 1.0f / __builtin_sqrtf(x); }
+OVL float cl_fabs(float x) { return __builtin_fabsf(x); }
+OVL float2 cl_fabs(float2 v) { return (float2)(__builtin_fabsf(v.x), __builtin_fabsf(v.y)); }
+OVL float3 cl_fabs(float3 v) { return (float3)(__builtin_fabsf(v.x), __builtin_fabsf(v.y), __builtin_fabsf(v.z)); }
+OVL float4 cl_fabs(float4 v) { return (float4)(cl_fabs(v.xy), cl_fabs(v.zw)); }
+OVL float8 cl_fabs(float8 v) { return (float8)(cl_fabs(v.lo), cl_fabs(v.hi)); }
+OVL float cl_length(float3 v) { return __builtin_sqrtf(cl_dot(v, v)); }
+OVL float3 cl_normalize(float3 v) { return v * (1.0f / __builtin_sqrtf(cl_dot(v, v))); }
+OVL float3 cl_cross(float3 a, float3 b) {
+    return (float3)(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
+}
+OVL float cl_fmin(float a, float b) { return a < b ? a : b; }
+OVL float cl_fmax(float a, float b) { return a > b ? a : b; }
+OVL float3 cl_fmin(float3 a, float3 b) { return (float3)(cl_fmin(a.x, b.x), cl_fmin(a.y, b.y), cl_fmin(a.z, b.z)); }
+OVL float3 cl_fmax(float3 a, float3 b) { return (float3)(cl_fmax(a.x, b.x), cl_fmax(a.y, b.y), cl_fmax(a.z, b.z)); }
+OVL float4 cl_fmin(float4 a, float4 b) { return (float4)(cl_fmin(a.xyz, b.xyz), cl_fmin(a.w, b.w)); }
+OVL float4 cl_fmax(float4 a, float4 b) { return (float4)(cl_fmax(a.xyz, b.xyz), cl_fmax(a.w, b.w)); }
+OVL float3 cl_fmin(float3 a, float b) { return cl_fmin(a, (float3)(b)); }
+OVL float3 cl_fmax(float3 a, float b) { return cl_fmax(a, (float3)(b)); }
+OVL float3 cl_sqrt(float3 v) { return (float3)(__builtin_sqrtf(v.x), __builtin_sqrtf(v.y), __builtin_sqrtf(v.z)); }
+OVL float4 cl_sqrt(float4 v) { return (float4)(cl_sqrt(v.xyz), __builtin_sqrtf(v.w)); }
+#undef dot
+#define dot cl_dot
+#undef sqrt
+#define sqrt cl_sqrt
+#undef rsqrt
+#define rsqrt cl_rsqrt
+#undef fabs
+#define fabs cl_fabs
+#undef length
+#define length cl_length
+#undef normalize
+#define normalize cl_normalize
+#undef cross
+#define cross cl_cross
+#undef fmin
+#define fmin cl_fmin
+#undef fmax
+#define fmax cl_fmax
+
 #define PI_F        3.14159265358979323846f
 #define INV_PI_F    0.31830988618379067154f
 #define INV_2PI_F   0.15915494309189533577f
@@ -24,6 +75,24 @@ inline void onb_from_normal(float3 n, float3* t, float3* b) {
     float bb = n.x * n.y * a;
     *t = (float3)(1.0f + sign * n.x * n.x * a, sign * bb, -sign * n.x);
     *b = (float3)(bb, sign + n.y * n.y * a, -n.y);
+}
+
+// sin and cos of 2 pi u for u in [0, 1): quarter-turn reduction and short polynomials
+// (max error 1e-8 over the whole turn, fitted here), with no general argument
+// reduction; PoCL's cos/sin with theirs took ~17 % of a path-tracing bounce.
+inline float2 sincos_2pi(float u) {
+    float t = 4.0f * u;
+    float q = floor(t + 0.5f);
+    float x = t - q;                  // [-0.5, 0.5] quarter turns
+    float x2 = x * x;
+    float s = x * (1.57079631f + x2 * (-0.64596316f + x2 * (0.07967792f + x2 * -0.00459749f)));
+    float c = 1.0f + x2 * (-1.23370054f + x2 * (0.253669285f + x2 * (-0.0208606113f + x2 * 0.000904773239f)));
+    int k = ((int)q) & 3;
+    float2 r = (float2)(s, c);        // (sin, cos) of the angle q pi/2 + x pi/2
+    if (k == 1) r = (float2)(c, -s);
+    else if (k == 2) r = (float2)(-s, -c);
+    else if (k == 3) r = (float2)(-c, s);
+    return r;
 }
 
 inline float3 to_world(float3 v, float3 t, float3 b, float3 n) { return v.x * t + v.y * b + v.z * n; }

@@ -59,8 +59,8 @@ __kernel void path_trace(
     float eta_scale = 1.0f;     // removes radiance scaling by refraction from the RR estimate
 
     for (int depth = 0; depth < max_depth; ++depth) {
-        // Dimensions of a vertex are fixed (7), so stratification lines up across paths.
-        uint dim_base = 2u + 7u * (uint)depth;
+        // Dimensions of a vertex are fixed (5), so stratification lines up across paths.
+        uint dim_base = 2u + 5u * (uint)depth;
         smp.dim = dim_base;
         Hit hit;
         if (!scene_intersect(&geo, &ray, &hit)) {
@@ -103,7 +103,8 @@ __kernel void path_trace(
         float3 wo_l = to_local(wo, tt, tb, ns);
 
         // 2. Next-event estimation (not for delta BSDFs: they cannot meet a sampled direction).
-        float u_light = sampler_next_1d(&smp);
+        float4 u1d = sampler_next_4x1d(&smp);   // light choice, lobe choice, roulette
+        float u_light = u1d.x;
         float2 u_light2 = sampler_next_2d(&smp);
         if (!material_is_delta(&m) && sd.n_lights > 0) {
             LightSample ls;
@@ -133,9 +134,9 @@ __kernel void path_trace(
         }
 
         // 3. BSDF sampling of the next direction.
-        float u_lobe = sampler_next_1d(&smp);
+        float u_lobe = u1d.y;
         float2 u_bsdf = sampler_next_2d(&smp);
-        float u_rr = sampler_next_1d(&smp);
+        float u_rr = u1d.z;
         BsdfSample bs;
         if (!bsdf_sample(&m, wo_l, u_lobe, u_bsdf, eta_rel, &bs)) break;
         float3 wi = to_world(bs.wi, tt, tb, ns);

@@ -142,11 +142,11 @@ inline int light_sample(const SceneData* sd, float3 x, float u_sel, float2 u, Li
             // Angle alpha at the sphere centre between -axis and the sampled point.
             float cos_a = sin2_t / sin_max + cos_t * safe_sqrt(1.0f - sin2_t / sin2_max);
             float sin_a = safe_sqrt(1.0f - cos_a * cos_a);
-            float phi = TWO_PI_F * u.y;
+            float2 sc = sincos_2pi(u.y);
             float3 axis = dc * rsqrt(dc2);
             float3 t, bt;
             onb_from_normal(axis, &t, &bt);
-            float3 w = to_world((float3)(sin_a * cos(phi), sin_a * sin(phi), cos_a), t, bt, axis);
+            float3 w = to_world((float3)(sin_a * sc.y, sin_a * sc.x, cos_a), t, bt, axis);
             n = -w;
             p = sph.xyz + r * n;
             pdf = pmf / (TWO_PI_F * one_minus_cos);

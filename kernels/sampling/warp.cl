@@ -11,8 +11,8 @@
 // Unit disk, the notes' inversion: r = sqrt(u1), theta = 2 pi u2. pdf 1/pi.
 inline float2 square_to_disk(float2 u) {
     float r = sqrt(u.x);
-    float phi = TWO_PI_F * u.y;
-    return (float2)(r * cos(phi), r * sin(phi));
+    float2 sc = sincos_2pi(u.y);
+    return (float2)(r * sc.y, r * sc.x);
 }
 inline float square_to_disk_pdf(float2 p) { return (dot(p, p) <= 1.0f) ? INV_PI_F : 0.0f; }
 
@@ -20,8 +20,8 @@ inline float square_to_disk_pdf(float2 p) { return (dot(p, p) <= 1.0f) ? INV_PI_
 inline float3 square_to_uniform_hemisphere(float2 u) {
     float z = u.x;
     float r = safe_sqrt(1.0f - z * z);
-    float phi = TWO_PI_F * u.y;
-    return (float3)(r * cos(phi), r * sin(phi), z);
+    float2 sc = sincos_2pi(u.y);
+    return (float3)(r * sc.y, r * sc.x, z);
 }
 inline float square_to_uniform_hemisphere_pdf(float3 v) { return v.z >= 0.0f ? INV_2PI_F : 0.0f; }
 
@@ -37,16 +37,16 @@ inline float square_to_cosine_hemisphere_pdf(float3 v) { return v.z > 0.0f ? v.z
 inline float3 square_to_uniform_sphere(float2 u) {
     float z = 1.0f - 2.0f * u.x;
     float r = safe_sqrt(1.0f - z * z);
-    float phi = TWO_PI_F * u.y;
-    return (float3)(r * cos(phi), r * sin(phi), z);
+    float2 sc = sincos_2pi(u.y);
+    return (float3)(r * sc.y, r * sc.x, z);
 }
 
 // Uniform cone of directions around +z with cos(theta) >= cos_max. pdf 1/(2 pi (1 - cos_max)).
 inline float3 square_to_uniform_cone(float2 u, float cos_max) {
     float z = 1.0f - u.x * (1.0f - cos_max);
     float r = safe_sqrt(1.0f - z * z);
-    float phi = TWO_PI_F * u.y;
-    return (float3)(r * cos(phi), r * sin(phi), z);
+    float2 sc = sincos_2pi(u.y);
+    return (float3)(r * sc.y, r * sc.x, z);
 }
 inline float square_to_uniform_cone_pdf(float3 v, float cos_max) {
     return v.z >= cos_max ? 1.0f / (TWO_PI_F * (1.0f - cos_max)) : 0.0f;
@@ -56,8 +56,8 @@ inline float square_to_uniform_cone_pdf(float3 v, float cos_max) {
 inline float3 square_to_blinn_phong_half(float2 u, float n) {
     float z = pow(u.x, 1.0f / (n + 1.0f));
     float r = safe_sqrt(1.0f - z * z);
-    float phi = TWO_PI_F * u.y;
-    return (float3)(r * cos(phi), r * sin(phi), z);
+    float2 sc = sincos_2pi(u.y);
+    return (float3)(r * sc.y, r * sc.x, z);
 }
 inline float square_to_blinn_phong_half_pdf(float3 h, float n) {
     return h.z > 0.0f ? (n + 1.0f) * INV_2PI_F * pow(h.z, n) : 0.0f;

@@ -36,6 +36,9 @@ class IntegratorBase(ContractModel):
 
 class PathIntegrator(IntegratorBase):
     type: Literal["path"] = "path"
+    sampler: Literal["sobol", "independent"] = Field(
+        default="sobol", description="Owen-scrambled Sobol' (low discrepancy) or independent random numbers"
+    )
     max_depth: int = Field(default=8, ge=1, description="path segments, camera ray included")
     rr_depth: int = Field(default=5, ge=1, description="segments before Russian roulette starts")
 
