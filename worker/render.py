@@ -22,7 +22,7 @@ from .assets import AssetSource
 from .device import Device, default_device
 from .film import SampleBuffers, TileFilm
 from .geometry import GeometryBuffers
-from .integrators.path import PathTracer
+from .integrators import make_integrator
 from .scene_compile import compile_scene
 from .scene_device import SceneBuffers
 
@@ -51,8 +51,8 @@ class SceneRenderer:
         self.max_tile = scene.film.tile_size
         self.film = TileFilm(self.device, scene.film, self.max_tile)
         self.samples = SampleBuffers(self.device, self.max_tile * self.max_tile * self.samples_per_pass)
-        self.integrator = PathTracer(
-            self.device, scene, self.device_geometry.kernel_args, self.scene_buffers.kernel_args, cs.camera
+        self.integrator = make_integrator(
+            self.device, scene, cs, self.device_geometry.kernel_args, self.scene_buffers.kernel_args, assets
         )
         self.device.queue.finish()
         self.prepare_seconds = time.perf_counter() - t0

@@ -82,7 +82,7 @@ inline void onb_from_normal(float3 n, float3* t, float3* b) {
 // reduction; PoCL's cos/sin with theirs took ~17 % of a path-tracing bounce.
 inline float2 sincos_2pi(float u) {
     float t = 4.0f * u;
-    float q = floor(t + 0.5f);
+    float q = (float)(int)(t + 0.5f);   // t >= 0: truncation is floor (PoCL's floor() is a call)
     float x = t - q;                  // [-0.5, 0.5] quarter turns
     float x2 = x * x;
     float s = x * (1.57079631f + x2 * (-0.64596316f + x2 * (0.07967792f + x2 * -0.00459749f)));

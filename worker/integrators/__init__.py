@@ -1,1 +1,29 @@
-"""Host drivers of the device integrators (kernels/integrators/*.cl)."""
+"""Host drivers of the device integrators (kernels/integrators/*.cl).
+
+Every integrator takes the same resident scene (geometry, scene data, camera)
+and writes the same per-sample outputs (worker.film.SampleBuffers), so the
+film, tiling, EXR and farm code are shared. `make_integrator` picks one by the
+scene's ``integrator.type``.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+from service.scene.tiles import Tile
+
+from ..film import SampleBuffers
+
+
+class DeviceIntegrator(Protocol):
+    def launch(self, tile: Tile, sample0: int, n_samples: int, out: SampleBuffers) -> None:
+        """Enqueue samples [sample0, sample0 + n_samples) of every pixel of the tile."""
+
+
+def make_integrator(device, scene, compiled, geometry_args: list, scene_args: list, assets=None) -> DeviceIntegrator:
+    kind = scene.integrator.type
+    if kind == "path":
+        from .path import PathTracer
+
+        return PathTracer(device, scene, geometry_args, scene_args, compiled.camera)
+    raise ValueError(f"integrator.type {kind!r} is not implemented by this worker")

@@ -1,0 +1,79 @@
+// Device layout of the BVH and its leaf packets (written by worker/bvh/_build.c;
+// keep both in sync), and the small vector helpers of the intersection core.
+// float32 throughout.
+//
+// nodes: BVH_NODE_FLOATS floats (256 bytes) per 8-wide node: child boxes as SoA
+//   rows [0] lo.x [8] hi.x [16] lo.y [24] hi.y [32] lo.z [40] hi.z (8 floats
+//   each), [48] 8 child references (int bits), [56] padding.
+// child reference: >= 0 inner node index; BVH_EMPTY_REF no child; other
+//   negatives are leaves ~code, code = kind << 30 | (packets - 1) << 27 | offset,
+//   offset in units of GEOM_PACKET_W floats into prims, kind 0 triangles, 1 spheres.
+// prims: packets of GEOM_PACKET_W primitives as SoA rows of GEOM_PACKET_W floats:
+//   triangle: v0.x v0.y v0.z e1.x e1.y e1.z e2.x e2.y e2.z id   (TRI_ROWS)
+//   sphere:   c.x c.y c.z radius tolbase id                     (SPH_ROWS)
+//   e1 = v1 - v0, e2 = v2 - v0, tolbase = r (r + |c|_inf), id = the original
+//   index (int bits). Unused lanes repeat a primitive of the same leaf.
+//
+// PERFORMANCE RULE (PoCL 3.0 from PyPI): OpenCL builtin functions (vload8,
+// select, min, max, fabs, any, dot, sqrt, ...) are NOT inlined there: each is
+// a call through the PLT into PoCL's kernel library, which made the first
+// version of this traversal several times slower. Hot code below uses only
+// operators, swizzles, as_typeN() and clang __builtin_* (all inline).
+#ifndef GEOMETRY_BVH_LAYOUT_CL
+#define GEOMETRY_BVH_LAYOUT_CL
+
+#ifndef GEOM_PACKET_W
+#define GEOM_PACKET_W 8
+#endif
+
+#define GEOM_CAT_(a, b) a##b
+#define GEOM_CAT(a, b) GEOM_CAT_(a, b)
+#define PKF GEOM_CAT(float, GEOM_PACKET_W)
+#define PKI GEOM_CAT(int, GEOM_PACKET_W)
+#define PK_AS_F GEOM_CAT(as_float, GEOM_PACKET_W)
+#define PK_AS_I GEOM_CAT(as_int, GEOM_PACKET_W)
+// rows are GEOM_PACKET_W-float aligned (buffers are allocated 128-byte aligned)
+#define PK_LOAD(pk, row) (*(__global const PKF*)((pk) + (row) * GEOM_PACKET_W))
+
+#define BVH_WIDE 8
+#define BVH_NODE_FLOATS 64
+#define BVH_CHILD_OFFSET 48
+#define BVH_EMPTY_REF (-2147483647 - 1)
+#define TRI_ROWS 10
+#define SPH_ROWS 6
+#define TRI_ID_ROW 9
+#define SPH_ID_ROW 5
+#define LEAF_KIND(code) ((code) >> 30)
+#define LEAF_PACKETS(code) ((((code) >> 27) & 7) + 1)
+#define LEAF_OFFSET(code) ((code) & 0x7FFFFFF)
+
+// Branch-free helpers on the packet and node vector types (no builtin calls).
+#define GEOM_MIN(a, b) ((a) < (b) ? (a) : (b))
+#define GEOM_MAX(a, b) ((a) > (b) ? (a) : (b))
+
+inline PKF pk_abs(PKF x) { return PK_AS_F(PK_AS_I(x) & (PKI)(0x7FFFFFFF)); }
+
+inline bool pk_any(PKI m) {
+#if GEOM_PACKET_W == 8
+    const int4 a = m.lo | m.hi;
+#else
+    const int4 a = m;
+#endif
+    const int2 b = a.lo | a.hi;
+    return (b.x | b.y) < 0;
+}
+
+inline float pk_hmin(PKF v) {
+#if GEOM_PACKET_W == 8
+    const float4 a = GEOM_MIN(v.lo, v.hi);
+#else
+    const float4 a = v;
+#endif
+    const float2 b = GEOM_MIN(a.lo, a.hi);
+    return GEOM_MIN(b.x, b.y);
+}
+
+typedef union { PKF v; float a[GEOM_PACKET_W]; } PkLanes;
+typedef union { int8 v; int a[8]; } Int8Lanes;
+
+#endif

@@ -1,0 +1,312 @@
+// Traversal of the 8-wide BVH (layout: geometry/bvh_layout.cl), one ray per
+// work-item, SIMD across the 8 children of a node (float8) and across the
+// primitives of a leaf packet (float4/float8).
+//
+// Closest hit: the children a ray enters are visited nearest first (keys =
+// entry distance bits with the child slot in the low 3 bits, sorted by a
+// bitonic network on int8); the others go on the stack with their entry
+// distance and are skipped when popped beyond the closest hit so far.
+// Any hit: children in slot order, first hit ends the traversal.
+//
+// The private stack has BVH_STACK entries and cannot overflow: a node pushes
+// all its other entered children only while the stack stays at or below
+// BVH_PUSH_LIMIT; past it, it pushes one "revisit" entry (the node itself with
+// the key of the child taken, meaning "the children after that key"). So the
+// stack never holds more than BVH_PUSH_LIMIT + depth entries, and the builder
+// keeps the wide tree at most BVH_STACK - BVH_PUSH_LIMIT = 40 levels deep.
+#ifndef GEOMETRY_BVH_TRAVERSE_CL
+#define GEOMETRY_BVH_TRAVERSE_CL
+
+#include "core/ray.cl"
+#include "geometry/bvh_layout.cl"
+#include "geometry/triangle_intersector_moeller.cl"
+#include "geometry/sphere_intersector.cl"
+
+#define BVH_STACK 64
+#define BVH_PUSH_LIMIT 24
+#define BVH_REVISIT 0x40000000
+// Slab tests are widened by this factor (a few ulps of the rounding of t) so
+// that a ray through a box's face, edge or corner is never culled.
+#define BVH_BOX_EXPAND 1.000002f
+#define BVH_LANES ((int8)(0, 1, 2, 3, 4, 5, 6, 7))
+#define BVH_KEY_MISS 0x7FFFFFFF
+
+typedef struct {
+    float3 o, d;
+    float ix, iy, iz;     // 1 / d (components below 1e-20 in magnitude replaced by +-1e-20)
+    int nx, ny, nz;       // row offsets of the near planes in a node (far = near ^ 8)
+    float dsc;            // |d|_1, triangle tolerance scale
+    float a, inva;        // d.d and 1 / d.d, spheres
+} BvhRay;
+
+inline float bvh_safe_inv(float x) {
+    return 1.0f / (__builtin_fabsf(x) > 1.0e-20f ? x : (x < 0.0f ? -1.0e-20f : 1.0e-20f));
+}
+
+inline BvhRay bvh_ray(float3 o, float3 d) {
+    BvhRay r;
+    r.o = o;
+    r.d = d;
+    r.ix = bvh_safe_inv(d.x);
+    r.iy = bvh_safe_inv(d.y);
+    r.iz = bvh_safe_inv(d.z);
+    r.nx = r.ix >= 0.0f ? 0 : 8;
+    r.ny = r.iy >= 0.0f ? 16 : 24;
+    r.nz = r.iz >= 0.0f ? 32 : 40;
+    r.dsc = __builtin_fabsf(d.x) + __builtin_fabsf(d.y) + __builtin_fabsf(d.z);
+    r.a = d.x * d.x + d.y * d.y + d.z * d.z;
+    r.inva = r.a > 0.0f ? 1.0f / r.a : 0.0f;
+    return r;
+}
+
+// Slab test of the 8 children: entry distances in *tn, result: lanes entered before tcur.
+// (plane - o) / d keeps the rounding relative to the distance.
+#define BVH_ROW(nb, off) (*(__global const float8*)((nb) + (off)))
+inline int8 bvh_node_test(__global const float* restrict nb, const BvhRay* r, float tcur, float8* tn) {
+    const float8 tnx = (BVH_ROW(nb, r->nx) - r->o.x) * r->ix;
+    const float8 tfx = (BVH_ROW(nb, r->nx ^ 8) - r->o.x) * r->ix;
+    const float8 tny = (BVH_ROW(nb, r->ny) - r->o.y) * r->iy;
+    const float8 tfy = (BVH_ROW(nb, r->ny ^ 8) - r->o.y) * r->iy;
+    const float8 tnz = (BVH_ROW(nb, r->nz) - r->o.z) * r->iz;
+    const float8 tfz = (BVH_ROW(nb, r->nz ^ 8) - r->o.z) * r->iz;
+    const float8 n = GEOM_MAX(GEOM_MAX(tnx, tny), GEOM_MAX(tnz, (float8)(0.0f)));
+    const float8 f = GEOM_MIN(GEOM_MIN(tfx, tfy), GEOM_MIN(tfz, (float8)(tcur)));
+    *tn = n;
+    return n <= f * BVH_BOX_EXPAND;
+}
+
+inline int bvh_bits(int8 m) {
+    const int8 b = m & (int8)(1, 2, 4, 8, 16, 32, 64, 128);
+    const int4 c = b.lo | b.hi;
+    const int2 e = c.lo | c.hi;
+    return e.x | e.y;
+}
+
+#define bvh_lowest_lane(bits) __builtin_ctz(bits)
+
+// ascending sort of 8 keys: bitonic network, 6 compare-exchange stages
+#define BVH_CX(k, SW, MASK)                                   \
+    {                                                         \
+        const int8 p = (k).SW;                                \
+        const int8 lt = (k) < p;                              \
+        const int8 lo = lt ? (k) : p, hi = lt ? p : (k);      \
+        k = (int8)MASK ? lo : hi;                             \
+    }
+inline int8 bvh_sort8(int8 k) {
+    BVH_CX(k, s10325476, (-1, 0, 0, -1, -1, 0, 0, -1))
+    BVH_CX(k, s23016745, (-1, -1, 0, 0, 0, 0, -1, -1))
+    BVH_CX(k, s10325476, (-1, 0, -1, 0, 0, -1, 0, -1))
+    BVH_CX(k, s45670123, (-1, -1, -1, -1, 0, 0, 0, 0))
+    BVH_CX(k, s23016745, (-1, -1, 0, 0, -1, -1, 0, 0))
+    BVH_CX(k, s10325476, (-1, 0, -1, 0, -1, 0, -1, 0))
+    return k;
+}
+
+// Ordered traversal. any == 0: closest hit with 0 < t < tmax; on a hit fills
+// *hit and returns true, on a miss *hit is untouched. any == 1: returns at the
+// first hit with 0 < t < tmax (hit unused). `any` is a constant at each call.
+inline bool bvh_trace(__global const float* restrict nodes, __global const float* restrict prims, int root,
+                      float3 o, float3 d, float tmax, Hit* hit, const int any) {
+    if (root == BVH_EMPTY_REF || !(tmax > 0.0f)) return false;
+    const BvhRay R = bvh_ray(o, d);
+    if (!(R.a > 0.0f)) return false;
+    float tcur = tmax, hu = 0.0f, hv = 0.0f;
+    int prim = 0;
+    bool found = false;
+    int st_ref[BVH_STACK];
+    int st_key[BVH_STACK];
+    int sp = 0;
+    int ref = root;
+    int minkey = -1;
+    for (;;) {
+        bool pop = true;
+        if (ref >= 0) {
+            __global const float* restrict nb = nodes + (size_t)ref * BVH_NODE_FLOATS;
+            float8 tn;
+            int8 m = bvh_node_test(nb, &R, tcur, &tn);
+            const int8 ch = *(__global const int8*)(nb + BVH_CHILD_OFFSET);
+            m &= ch != (int8)(BVH_EMPTY_REF);
+            const int8 key = (as_int8(tn) & (int8)(0x7FFFFFF8)) | BVH_LANES;
+            if (minkey >= 0) {
+                m &= key > (int8)(minkey);
+                minkey = -1;
+            }
+            const int bits = bvh_bits(m);
+            if (bits) {
+                pop = false;
+                Int8Lanes cl;
+                cl.v = ch;
+                const int* chs = cl.a;
+                if ((bits & (bits - 1)) == 0) {
+                    ref = chs[bvh_lowest_lane(bits)];
+                } else {
+                    Int8Lanes kl;
+                    const int* ks = kl.a;
+                    const int h = __builtin_popcount(bits);
+#ifndef BVH_NO_PAIR
+                    if (h == 2) {
+                        kl.v = key;
+                        const int la = bvh_lowest_lane(bits);
+                        const int lb = bvh_lowest_lane(bits & (bits - 1));
+                        int kn = ks[la], kf = ks[lb];
+                        if (kf < kn) { const int tmp = kn; kn = kf; kf = tmp; }
+                        if (sp < BVH_PUSH_LIMIT) {
+                            st_ref[sp] = chs[kf & 7];
+                            st_key[sp] = kf;
+                        } else {
+                            st_ref[sp] = ref | BVH_REVISIT;
+                            st_key[sp] = kn;
+                        }
+                        ++sp;
+                        ref = chs[kn & 7];
+                    } else
+#endif
+                    {
+                        kl.v = bvh_sort8(m ? key : (int8)(BVH_KEY_MISS));
+                        if (sp + h - 1 <= BVH_PUSH_LIMIT) {
+                            for (int i = h - 1; i >= 1; --i) {
+                                st_ref[sp] = chs[ks[i] & 7];
+                                st_key[sp] = ks[i];
+                                ++sp;
+                            }
+                        } else {
+                            st_ref[sp] = ref | BVH_REVISIT;
+                            st_key[sp] = ks[0];
+                            ++sp;
+                        }
+                        ref = chs[ks[0] & 7];
+                    }
+                }
+            }
+        } else {
+            const int code = ~ref;
+            const int npk = LEAF_PACKETS(code);
+            __global const float* restrict pk = prims + (size_t)LEAF_OFFSET(code) * GEOM_PACKET_W;
+            if (any) {
+                if (LEAF_KIND(code) == 0) {
+                    for (int i = 0; i < npk; ++i, pk += TRI_ROWS * GEOM_PACKET_W)
+                        if (tri_packet_any(pk, R.o, R.d, R.dsc, tmax)) return true;
+                } else {
+                    for (int i = 0; i < npk; ++i, pk += SPH_ROWS * GEOM_PACKET_W)
+                        if (sph_packet_any(pk, R.o, R.d, R.a, R.inva, tmax)) return true;
+                }
+            } else if (LEAF_KIND(code) == 0) {
+                for (int i = 0; i < npk; ++i, pk += TRI_ROWS * GEOM_PACKET_W)
+                    found |= tri_packet_closest(pk, R.o, R.d, R.dsc, &tcur, &hu, &hv, &prim);
+            } else {
+                for (int i = 0; i < npk; ++i, pk += SPH_ROWS * GEOM_PACKET_W)
+                    if (sph_packet_closest(pk, R.o, R.d, R.a, R.inva, &tcur, &prim)) {
+                        found = true;
+                        hu = hv = 0.0f;
+                    }
+            }
+        }
+        if (pop) {
+            const float limit = tcur * BVH_BOX_EXPAND;
+            bool more = false;
+            while (sp > 0) {
+                --sp;
+                const int k = st_key[sp];
+                if (as_float(k & 0x7FFFFFF8) <= limit) {
+                    ref = st_ref[sp];
+                    if (ref >= 0 && (ref & BVH_REVISIT)) {
+                        ref ^= BVH_REVISIT;
+                        minkey = k;
+                    }
+                    more = true;
+                    break;
+                }
+            }
+            if (!more) break;
+        }
+    }
+    if (!any && found) {
+        hit->t = tcur;
+        hit->u = hu;
+        hit->v = hv;
+        hit->prim = prim;
+    }
+    return found;
+}
+
+inline bool bvh_closest(__global const float* restrict nodes, __global const float* restrict prims, int root,
+                        float3 o, float3 d, float tmax, Hit* hit) {
+    return bvh_trace(nodes, prims, root, o, d, tmax, hit, 0);
+}
+
+// Any hit with 0 < t < tmax (shadow rays), children in slot order.
+inline bool bvh_occluded_unordered(__global const float* restrict nodes, __global const float* restrict prims, int root,
+                         float3 o, float3 d, float tmax) {
+    if (root == BVH_EMPTY_REF || !(tmax > 0.0f)) return false;
+    const BvhRay R = bvh_ray(o, d);
+    if (!(R.a > 0.0f)) return false;
+    int st_ref[BVH_STACK];
+    int st_key[BVH_STACK];
+    int sp = 0;
+    int ref = root;
+    int minlane = -1;
+    for (;;) {
+        if (ref >= 0) {
+            __global const float* restrict nb = nodes + (size_t)ref * BVH_NODE_FLOATS;
+            float8 tn;
+            int8 m = bvh_node_test(nb, &R, tmax, &tn);
+            const int8 ch = *(__global const int8*)(nb + BVH_CHILD_OFFSET);
+            m &= ch != (int8)(BVH_EMPTY_REF);
+            if (minlane >= 0) {
+                m &= BVH_LANES > (int8)(minlane);
+                minlane = -1;
+            }
+            int bits = bvh_bits(m);
+            if (bits) {
+                Int8Lanes cl;
+                cl.v = ch;
+                const int* chs = cl.a;
+                const int first = bvh_lowest_lane(bits);
+                bits &= bits - 1;
+                if (bits) {
+                    if (sp + __builtin_popcount(bits) <= BVH_PUSH_LIMIT) {
+                        do {
+                            st_ref[sp++] = chs[bvh_lowest_lane(bits)];
+                            bits &= bits - 1;
+                        } while (bits);
+                    } else {
+                        st_ref[sp] = ref | BVH_REVISIT;
+                        st_key[sp] = first;
+                        ++sp;
+                    }
+                }
+                ref = chs[first];
+                continue;
+            }
+        } else {
+            const int code = ~ref;
+            const int npk = LEAF_PACKETS(code);
+            __global const float* restrict pk = prims + (size_t)LEAF_OFFSET(code) * GEOM_PACKET_W;
+            if (LEAF_KIND(code) == 0) {
+                for (int i = 0; i < npk; ++i, pk += TRI_ROWS * GEOM_PACKET_W)
+                    if (tri_packet_any(pk, R.o, R.d, R.dsc, tmax)) return true;
+            } else {
+                for (int i = 0; i < npk; ++i, pk += SPH_ROWS * GEOM_PACKET_W)
+                    if (sph_packet_any(pk, R.o, R.d, R.a, R.inva, tmax)) return true;
+            }
+        }
+        if (sp == 0) return false;
+        ref = st_ref[--sp];
+        if (ref >= 0 && (ref & BVH_REVISIT)) {
+            ref ^= BVH_REVISIT;
+            minlane = st_key[sp];
+        }
+    }
+}
+
+inline bool bvh_occluded(__global const float* restrict nodes, __global const float* restrict prims, int root,
+                         float3 o, float3 d, float tmax) {
+#ifdef BVH_ANY_ORDERED
+    Hit unused;
+    return bvh_trace(nodes, prims, root, o, d, tmax, &unused, 1);
+#else
+    return bvh_occluded_unordered(nodes, prims, root, o, d, tmax);
+#endif
+}
+
+#endif
