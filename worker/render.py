@@ -5,6 +5,11 @@ world space, the BVH is built and every buffer is uploaded once, in the
 constructor; `render_tile` then only launches kernels. A tile is rendered in
 sample passes (``samples_per_pass`` samples per pixel each) so that a worker
 can check for cancellation and renew its lease between passes.
+
+Photon mapping adds photon passes: `trace_photons(pass, chunk)` runs one photon
+task, and the gather needs each pass's photons, which `photon_source(pass)`
+supplies (on the farm: fetched from the API; in-process: traced here, chunk by
+chunk, exactly as the farm's photon tasks split them).
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ class SceneRenderer:
         assets: AssetSource | None = None,
         device: Device | None = None,
         samples_per_pass: int | None = None,
+        photon_source: Callable[[int], "np.ndarray"] | None = None,
     ):
         t0 = time.perf_counter()
         self.scene = scene
@@ -52,10 +58,40 @@ class SceneRenderer:
         self.film = TileFilm(self.device, scene.film, self.max_tile)
         self.samples = SampleBuffers(self.device, self.max_tile * self.max_tile * self.samples_per_pass)
         self.integrator = make_integrator(
-            self.device, scene, cs, self.device_geometry.kernel_args, self.scene_buffers.kernel_args, assets
+            self.device, scene, cs, self.device_geometry.kernel_args, self.scene_buffers.kernel_args, assets,
+            bounds=self.geometry.bounds,
         )
+        self.photon_tracer = None
+        self.photon_source = photon_source
+        self._photon_passes_loaded: set[int] = set()
+        if scene.integrator.type == "photon":
+            from .integrators.photon import PhotonTracer
+
+            self.photon_tracer = PhotonTracer(
+                self.device, scene, self.device_geometry.kernel_args, self.scene_buffers.kernel_args, self.geometry.bounds
+            )
+            if self.photon_source is None:
+                self.photon_source = self.trace_pass
         self.device.queue.finish()
         self.prepare_seconds = time.perf_counter() - t0
+
+    # -- photon mapping ------------------------------------------------------------------
+    def trace_photons(self, pass_index: int, chunk: int) -> "np.ndarray":
+        """The photons that photon task `chunk` of pass `pass_index` stores."""
+        photon0, count = self.scene.integrator.chunks()[chunk]
+        return self.photon_tracer.trace(pass_index, photon0, count)
+
+    def trace_pass(self, pass_index: int) -> "np.ndarray":
+        import numpy as np
+
+        n_chunks = len(self.scene.integrator.chunks())
+        return np.concatenate([self.trace_photons(pass_index, c) for c in range(n_chunks)])
+
+    def _use_photon_pass(self, pass_index: int) -> None:
+        if pass_index not in self._photon_passes_loaded:
+            self.integrator.load_pass(pass_index, self.photon_source(pass_index))
+            self._photon_passes_loaded.add(pass_index)
+        self.integrator.use_pass(pass_index)
 
     def render_tile(
         self,
@@ -67,21 +103,28 @@ class SceneRenderer:
             raise ValueError(f"tile {tile.index} is larger than the film's tile_size {self.max_tile}")
         t0 = time.perf_counter()
         spp = self.scene.integrator.spp
+        passes = self.scene.integrator.passes if self.photon_tracer is not None else 1
+        total = spp * passes
         region = splat_region(tile, self.scene.film)
         self.film.begin(tile, region)
         done = 0
-        while done < spp:
-            if should_stop is not None and should_stop():
+        for p in range(passes):
+            if self.photon_tracer is not None:
+                self._use_photon_pass(p)
+            pass_done = 0
+            while pass_done < spp:
+                if should_stop is not None and should_stop():
+                    self.device.queue.finish()
+                    raise RenderCancelled(f"tile {tile.index} stopped after {done} of {total} samples per pixel")
+                n = min(self.samples_per_pass, spp - pass_done)
+                self.integrator.launch(tile, pass_done, n, self.samples)
+                self.film.splat(tile, region, self.samples, n)
                 self.device.queue.finish()
-                raise RenderCancelled(f"tile {tile.index} stopped after {done} of {spp} samples per pixel")
-            n = min(self.samples_per_pass, spp - done)
-            self.integrator.launch(tile, done, n, self.samples)
-            self.film.splat(tile, region, self.samples, n)
-            self.device.queue.finish()
-            done += n
-            if on_pass is not None:
-                on_pass(done, spp)
-        return self.film.result(tile, region, samples=tile.pixels * spp, seconds=time.perf_counter() - t0)
+                pass_done += n
+                done += n
+                if on_pass is not None:
+                    on_pass(done, total)
+        return self.film.result(tile, region, samples=tile.pixels * total, seconds=time.perf_counter() - t0)
 
 
 def render_frame(

@@ -95,6 +95,28 @@ inline float2 sincos_2pi(float u) {
     return r;
 }
 
+// A unit vector in 32 bits: octahedral mapping, 16 bits per coordinate (~1e-4 rad).
+inline uint encode_unit_vector(float3 n) {
+    float s = fabs(n.x) + fabs(n.y) + fabs(n.z);
+    float2 p = (float2)(n.x, n.y) / s;
+    if (n.z < 0.0f) {
+        float2 q = (float2)(1.0f - fabs(p.y), 1.0f - fabs(p.x));
+        p = (float2)(p.x >= 0.0f ? q.x : -q.x, p.y >= 0.0f ? q.y : -q.y);
+    }
+    uint ux = (uint)(fmin(fmax(p.x * 0.5f + 0.5f, 0.0f), 1.0f) * 65535.0f + 0.5f);
+    uint uy = (uint)(fmin(fmax(p.y * 0.5f + 0.5f, 0.0f), 1.0f) * 65535.0f + 0.5f);
+    return ux | (uy << 16);
+}
+
+inline float3 decode_unit_vector(uint e) {
+    float2 p = (float2)((float)(e & 0xFFFFu), (float)(e >> 16)) * (2.0f / 65535.0f) - 1.0f;
+    float3 n = (float3)(p.x, p.y, 1.0f - fabs(p.x) - fabs(p.y));
+    float t = fmax(-n.z, 0.0f);
+    n.x += n.x >= 0.0f ? -t : t;
+    n.y += n.y >= 0.0f ? -t : t;
+    return normalize(n);
+}
+
 inline float3 to_world(float3 v, float3 t, float3 b, float3 n) { return v.x * t + v.y * b + v.z * n; }
 inline float3 to_local(float3 v, float3 t, float3 b, float3 n) { return (float3)(dot(v, t), dot(v, b), dot(v, n)); }
 

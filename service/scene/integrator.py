@@ -7,11 +7,16 @@ importance sampling (power heuristic), and Russian roulette.
 ``max_depth`` counts path segments as Mitsuba does: the camera ray is
 segment 1, so 1 shows emitters only and 2 is direct lighting.
 Russian roulette starts once a path has ``rr_depth`` segments.
+
+``volume`` composites the scene's ``volume`` block front to back (see
+`volume`); each of its ``spp`` samples jitters the film position and the
+offset of the first step, and ``jitter: false`` puts every sample at the
+pixel centre with the steps at the segment midpoints.
 """
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal, Union
 
 from pydantic import Field, ValidationInfo, model_validator
 
@@ -43,5 +48,55 @@ class PathIntegrator(IntegratorBase):
     rr_depth: int = Field(default=5, ge=1, description="segments before Russian roulette starts")
 
 
-# One integrator so far; `photon` and `volume` join this union.
-Integrator = PathIntegrator
+class PhotonIntegrator(IntegratorBase):
+    """Photon mapping: a photon pass, then a gather pass (see kernels/integrators/photon_*.cl).
+
+    ``photons`` are emitted per pass, in ``photon_tasks`` chunks (farm tasks).
+    The gather estimates indirect light from the ``nearest`` photons within the
+    maximum radius (``radius``, world units; default 1/100 of the scene's bounding
+    diagonal); direct light is next-event estimation. With ``passes`` > 1 the
+    render is progressive: pass i+1 uses r_{i+1}^2 = r_i^2 (i + alpha)/(i + 1),
+    and the passes average, converging as passes are added.
+    """
+
+    type: Literal["photon"] = "photon"
+    photons: int = Field(default=200_000, ge=1, description="photons emitted per pass")
+    photon_tasks: int = Field(default=4, ge=1, le=4096, description="chunks each pass's photons are traced in")
+    passes: int = Field(default=1, ge=1, le=1024, description="progressive passes (photon map + gather each)")
+    alpha: float = Field(default=0.7, gt=0.0, lt=1.0, description="progressive radius reduction")
+    radius: float | None = Field(default=None, gt=0.0, description="initial maximum gather radius (world units)")
+    nearest: int = Field(default=50, ge=1, le=64, description="photons in the density estimate (at most)")
+    max_depth: int = Field(default=8, ge=1, description="bounces of photons and of camera paths through specular surfaces")
+    rr_depth: int = Field(default=3, ge=1)
+    direct_lighting: Literal["nee", "photons"] = Field(
+        default="nee",
+        description="direct light by next-event estimation (photons then carry indirect and caustic light only), "
+        "or from the photon map as well",
+    )
+
+    def chunks(self) -> list[tuple[int, int]]:
+        """(first photon, count) of each photon task of a pass: the same split everywhere."""
+        base, extra = divmod(self.photons, self.photon_tasks)
+        out, start = [], 0
+        for c in range(self.photon_tasks):
+            n = base + (1 if c < extra else 0)
+            out.append((start, n))
+            start += n
+        return out
+
+    @model_validator(mode="after")
+    def _photon_limit(self, info: ValidationInfo) -> "PhotonIntegrator":
+        limits = limits_of(info)
+        if self.photons * self.passes > limits.max_photons:
+            raise ValueError(f"photons: {self.photons} x {self.passes} passes exceeds the limit max_photons={limits.max_photons}")
+        if self.photon_tasks > self.photons:
+            raise ValueError("photon_tasks: more tasks than photons")
+        return self
+
+
+class VolumeIntegrator(IntegratorBase):
+    type: Literal["volume"] = "volume"
+    jitter: bool = Field(default=True, description="jitter film positions and the first step; false: centres, midpoints")
+
+
+Integrator = Annotated[Union[PathIntegrator, PhotonIntegrator, VolumeIntegrator], Field(discriminator="type")]

@@ -20,10 +20,19 @@ class DeviceIntegrator(Protocol):
         """Enqueue samples [sample0, sample0 + n_samples) of every pixel of the tile."""
 
 
-def make_integrator(device, scene, compiled, geometry_args: list, scene_args: list, assets=None) -> DeviceIntegrator:
+def make_integrator(device, scene, compiled, geometry_args: list, scene_args: list, assets=None,
+                    bounds=None) -> DeviceIntegrator:
     kind = scene.integrator.type
     if kind == "path":
         from .path import PathTracer
 
         return PathTracer(device, scene, geometry_args, scene_args, compiled.camera)
+    if kind == "photon":
+        from .photon import PhotonGatherer
+
+        return PhotonGatherer(device, scene, geometry_args, scene_args, compiled.camera, bounds)
+    if kind == "volume":
+        from .volume import VolumeCompositor
+
+        return VolumeCompositor(device, scene, geometry_args, scene_args, compiled.camera, assets)
     raise ValueError(f"integrator.type {kind!r} is not implemented by this worker")

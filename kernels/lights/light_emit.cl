@@ -1,0 +1,80 @@
+// Emitting photons from the light list (the photon pass's starting points).
+//
+// A light is chosen by power (the same light_cdf as next-event estimation), then
+//   triangle emitter  uniform point, cosine-weighted direction about its normal
+//                     (either side with probability 1/2 when two-sided)
+//   sphere emitter    uniform point on the sphere, cosine-weighted about the normal
+//   point light       uniform direction
+//   environment       uniform direction d, origin on the disk of the scene's bounding
+//                     sphere (radius R) perpendicular to d, upstream of the scene
+// and the photon carries power Phi = Le cos / (pmf * p_A * p_omega): for an area
+// light Le * A * pi (x2 two-sided) / pmf, for a point light 4 pi I / pmf, for the
+// environment 4 pi * pi R^2 * L / pmf. The caller divides by the photon count.
+#ifndef LIGHTS_LIGHT_EMIT_CL
+#define LIGHTS_LIGHT_EMIT_CL
+
+#include "lights/light.cl"
+
+typedef struct {
+    float3 o;
+    float3 d;
+    float3 power;
+} EmittedPhoton;
+
+// scene_center, scene_radius: the bounding sphere (for environment photons).
+inline int light_emit(const SceneData* sd, float u_sel, float2 u_pos, float2 u_dir,
+                      float3 scene_center, float scene_radius, EmittedPhoton* ph) {
+    if (sd->n_lights == 0) return 0;
+    int li = light_select(sd, u_sel);
+    float4 h = sd->lights[3 * li + 0];
+    float4 c = sd->lights[3 * li + 1];
+    int type = (int)h.x;
+    int flags = (int)h.z;
+    float pmf = h.w;
+    if (pmf <= 0.0f) return 0;
+    if (type == LIGHT_POINT) {
+        ph->o = sd->lights[3 * li + 2].xyz;
+        ph->d = square_to_uniform_sphere(u_dir);
+        ph->power = c.xyz * (4.0f * PI_F / pmf);
+        return 1;
+    }
+    if (type == LIGHT_ENVIRONMENT) {
+        float3 d = -square_to_uniform_sphere(u_dir);   // travel direction
+        float3 t, b;
+        onb_from_normal(d, &t, &b);
+        float2 disk = square_to_disk(u_pos) * scene_radius;
+        ph->o = scene_center - d * (scene_radius * 1.001f) + disk.x * t + disk.y * b;
+        ph->d = d;
+        ph->power = c.xyz * (4.0f * PI_F * PI_F * scene_radius * scene_radius / pmf);
+        return 1;
+    }
+    float3 p, n;
+    if (type == LIGHT_TRIANGLE) {
+        int tri = (int)h.y;
+        float3 p0 = sd->tri_verts[3 * tri + 0].xyz;
+        float3 p1 = sd->tri_verts[3 * tri + 1].xyz;
+        float3 p2 = sd->tri_verts[3 * tri + 2].xyz;
+        float2 b = square_to_uniform_triangle(u_pos);
+        p = (1.0f - b.x - b.y) * p0 + b.x * p1 + b.y * p2;
+        n = normalize(cross(p1 - p0, p2 - p0));
+    } else {
+        float4 sph = sd->spheres[(int)h.y];
+        n = square_to_uniform_sphere(u_pos);
+        p = sph.xyz + sph.w * n;
+        if (flags & PRIM_FLAG_FLIPPED) n = -n;
+    }
+    float sides = 1.0f;
+    if (flags & PRIM_FLAG_EMIT_TWO_SIDED) {
+        sides = 2.0f;
+        // Reuse the direction sample's first coordinate to pick the side, keeping it uniform.
+        if (u_dir.x < 0.5f) { n = -n; u_dir.x = 2.0f * u_dir.x; } else { u_dir.x = 2.0f * u_dir.x - 1.0f; }
+    }
+    float3 t, b;
+    onb_from_normal(n, &t, &b);
+    ph->d = to_world(square_to_cosine_hemisphere(u_dir), t, b, n);
+    ph->o = offset_origin(p, n, ph->d);
+    ph->power = c.xyz * (c.w * PI_F * sides / pmf);
+    return 1;
+}
+
+#endif
