@@ -1,0 +1,66 @@
+# clfarm on one Docker host: Redis (AOF on), the API, and workers.
+#   docker compose up --build          then: CLFARM_URL=http://localhost:8000 clfarm submit scene.json --wait
+#   docker compose up --scale worker=8 more workers (on other machines: run `clfarm worker` with
+#                                      CLFARM_REDIS_URL and CLFARM_URL pointing here)
+# tests/test_compose.py runs every service's command below on loopback, so these commands are real.
+services:
+  redis:
+    image: redis:7-alpine
+    command: ["redis-server", "--appendonly", "yes", "--appendfsync", "everysec", "--save", "", "--dir", "/data"]
+    volumes:
+      - redis-data:/data
+    healthcheck:
+      test: ["CMD", "redis-cli", "ping"]
+      interval: 5s
+      timeout: 3s
+      retries: 20
+    restart: unless-stopped
+
+  api:
+    build: .
+    image: clfarm:latest
+    command: ["clfarm", "serve", "--host", "0.0.0.0", "--port", "8000"]
+    environment:
+      CLFARM_REDIS_URL: redis://redis:6379/0
+      CLFARM_DATA: /var/lib/clfarm
+      CLFARM_LEASE_SECONDS: "30"
+    volumes:
+      - farm-data:/var/lib/clfarm
+    ports:
+      - "8000:8000"
+    depends_on:
+      redis:
+        condition: service_healthy
+    healthcheck:
+      test: ["CMD", "python", "-c", "import sys, urllib.request; sys.exit(urllib.request.urlopen('http://127.0.0.1:8000/readyz', timeout=3).status != 200)"]
+      interval: 5s
+      timeout: 5s
+      retries: 20
+    restart: unless-stopped
+
+  worker:
+    image: clfarm:latest
+    command: ["clfarm", "worker"]
+    environment:
+      CLFARM_REDIS_URL: redis://redis:6379/0
+      CLFARM_URL: http://api:8000
+      CLFARM_LEASE_SECONDS: "30"
+      POCL_CACHE_DIR: /var/cache/clfarm/pocl
+      CLFARM_ASSET_CACHE_DIR: /var/cache/clfarm/assets
+    volumes:
+      - worker-cache:/var/cache/clfarm
+    deploy:
+      replicas: 2
+    # The worker itself also waits for Redis and the API with backoff (a worker on
+    # another machine has no depends_on).
+    depends_on:
+      api:
+        condition: service_healthy
+    stop_signal: SIGTERM
+    stop_grace_period: 30s
+    restart: unless-stopped
+
+volumes:
+  redis-data:
+  farm-data:
+  worker-cache:

@@ -1,0 +1,153 @@
+"""Turning stored tile results into the final frame and the live preview.
+
+`finalize(job)` runs once per job: in the API instance whose tile upload made
+the job's last tile done (the queue hands that instance the ``finalize``
+outcome), or later in whichever instance `recover()` hands a job whose
+assembler vanished. Tiles are added in index order so that the sums are
+those of an in-process render. A tile file that has gone missing sends that
+tile back to the queue instead of failing the job.
+
+The preview of a running job keeps one `FilmAccumulator` per job (a few jobs,
+least recently used) and adds only the tiles finished since the last look.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
+
+from .. import __version__
+from ..imaging.assemble import FilmAccumulator
+from ..imaging.exr import frame_metadata, write_exr
+from ..imaging.preview import png_bytes, write_png
+from ..protocol.queue import Queue
+from ..protocol.tile_result import TileResult
+from ..scene import Scene, tile_grid, validate_scene
+from ..settings import Settings
+from ..storage import Storage
+
+log = logging.getLogger("clfarm.api.assembly")
+
+
+class Assembler:
+    def __init__(self, queue: Queue, storage: Storage, settings: Settings, previews: int = 8):
+        self.queue = queue
+        self.storage = storage
+        self.settings = settings
+        self._scenes: OrderedDict[str, Scene] = OrderedDict()
+        self._grids: OrderedDict[str, list] = OrderedDict()
+        self._previews: OrderedDict[str, FilmAccumulator] = OrderedDict()
+        self._previews_max = previews
+        self._lock = threading.Lock()
+        self._preview_lock = threading.Lock()  # one preview build at a time: accumulators are not thread-safe
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="assemble")
+
+    # -- scenes -------------------------------------------------------------------------
+    def scene(self, job_id: str) -> Scene | None:
+        """The job's validated scene (parsed once per API process)."""
+        with self._lock:
+            if job_id in self._scenes:
+                self._scenes.move_to_end(job_id)
+                return self._scenes[job_id]
+        text = self.storage.scene_text(job_id)
+        if text is None:
+            return None
+        scene = validate_scene(text, self.settings.limits)
+        with self._lock:
+            self._scenes[job_id] = scene
+            while len(self._scenes) > 32:
+                self._scenes.popitem(last=False)
+        return scene
+
+    def tiles(self, job_id: str) -> list | None:
+        """The job's tile grid (computed once per job: it is per-upload work otherwise)."""
+        with self._lock:
+            grid = self._grids.get(job_id)
+        if grid is None:
+            scene = self.scene(job_id)
+            if scene is None:
+                return None
+            grid = tile_grid(scene.film)
+            with self._lock:
+                self._grids[job_id] = grid
+                while len(self._grids) > 32:
+                    self._grids.popitem(last=False)
+        return grid
+
+    def forget(self, job_id: str) -> None:
+        with self._lock:
+            self._scenes.pop(job_id, None)
+            self._grids.pop(job_id, None)
+            self._previews.pop(job_id, None)
+
+    # -- the final frame --------------------------------------------------------------------
+    def finalize_soon(self, job_id: str) -> None:
+        self._pool.submit(self._finalize_logged, job_id)
+
+    def _finalize_logged(self, job_id: str) -> None:
+        try:
+            self.finalize(job_id)
+        except Exception as e:  # a failed assembly fails the job, with the reason
+            log.exception("assembling job %s failed", job_id)
+            try:
+                self.queue.abort_assembly(job_id, f"assembling the frame failed: {e}")
+            except Exception:
+                log.exception("could not record the failure of job %s (its guard will lapse and it will be retried)", job_id)
+
+    def finalize(self, job_id: str) -> None:
+        scene = self.scene(job_id)
+        job = self.queue.get_job(job_id, tiles=False)
+        if scene is None or job is None:
+            return
+        acc = FilmAccumulator(scene.film)
+        missing = []
+        for k, tile in enumerate(tile_grid(scene.film)):
+            path = self.storage.tile_path(job_id, tile.index)
+            if not path.is_file():
+                missing.append(tile.index)
+                continue
+            acc.add(TileResult.read_exr(path))
+            if k % 64 == 63:
+                self.queue.extend_assembly(job_id)
+        if missing:
+            log.warning("job %s: tile results %s are missing from storage; rendering them again", job_id, missing)
+            self.queue.reopen_tiles(job_id, missing)
+            return
+        image = acc.image()
+        started = job.running_at or job.created_at
+        seconds = max(0.0, self.queue.now() - started)
+        write_exr(self.storage.image_path(job_id), image, frame_metadata(scene, seconds, __version__), half=scene.film.half)
+        write_png(self.storage.preview_path(job_id), image)
+        self.queue.finish_assembly(job_id, seconds)
+        with self._lock:
+            self._previews.pop(job_id, None)
+
+    def recover(self) -> list[str]:
+        """Assemble the jobs whose assembler vanished; returns their ids."""
+        jobs = self.queue.recover_assembly()
+        for job_id in jobs:
+            log.info("job %s: taking over its assembly", job_id)
+            self._finalize_logged(job_id)
+        return jobs
+
+    # -- the preview -------------------------------------------------------------------------
+    def preview_png(self, job_id: str, total: int) -> bytes | None:
+        scene = self.scene(job_id)
+        if scene is None:
+            return None
+        with self._preview_lock:
+            with self._lock:
+                acc = self._previews.pop(job_id, None) or FilmAccumulator(scene.film)
+                self._previews[job_id] = acc
+                while len(self._previews) > self._previews_max:
+                    self._previews.popitem(last=False)
+            for n in self.queue.done_tiles(job_id, total):
+                path = self.storage.tile_path(job_id, n)
+                if n not in acc.tiles_added and path.is_file():
+                    acc.add(TileResult.read_exr(path))
+            return png_bytes(acc.image())
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=False)

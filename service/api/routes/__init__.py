@@ -1,0 +1,1 @@
+"""One module per resource: assets, jobs, results, events, workers, health, metrics."""

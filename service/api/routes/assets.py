@@ -1,0 +1,80 @@
+"""Assets: meshes and volumes, uploaded once and addressed by their sha256.
+
+``POST /v1/assets`` streams the request body to disk while hashing it, so an
+upload never sits in memory; a body over ``max_upload_bytes`` gets 413 (at
+once when its Content-Length says so). ``?sha256=`` lets a client have the
+upload checked against the hash it expects.
+"""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, Path, Query, Request, Response
+from fastapi.responses import FileResponse
+
+from ...jobs import AssetInfo
+from ...storage import TooLarge
+from ..deps import ApiError, Farm, error_responses, get_farm, require_client
+
+router = APIRouter(prefix="/v1/assets", tags=["assets"], dependencies=[Depends(require_client)])
+
+SHA_PATTERN = "^[0-9a-f]{64}$"
+ShaPath = Path(..., pattern=SHA_PATTERN, description="lowercase hex sha256 of the asset's bytes")
+
+_BODY = {
+    "requestBody": {
+        "required": True,
+        "content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}},
+    }
+}
+
+
+@router.post(
+    "",
+    status_code=201,
+    response_model=AssetInfo,
+    openapi_extra=_BODY,
+    responses={200: {"model": AssetInfo, "description": "already stored"}, **error_responses(401, 411, 413, 422, 503)},
+)
+async def upload_asset(
+    request: Request,
+    response: Response,
+    sha256: str | None = Query(default=None, pattern=SHA_PATTERN, description="expected sha256; a mismatch is refused"),
+    farm: Farm = Depends(get_farm),
+) -> AssetInfo:
+    limit = farm.settings.max_upload_bytes
+    length = request.headers.get("content-length")
+    if length is not None:
+        if not length.isdigit():
+            raise ApiError(400, "Content-Length: not a number")
+        if int(length) > limit:
+            raise ApiError(413, f"asset of {length} bytes exceeds the limit of {limit} bytes (max_upload_bytes)")
+    try:
+        sha, size, created = await farm.storage.put_asset_stream(request.stream(), limit)
+    except TooLarge:
+        raise ApiError(413, f"asset exceeds the limit of {limit} bytes (max_upload_bytes)") from None
+    if size == 0:
+        raise ApiError(422, "body: an asset cannot be empty")
+    if sha256 is not None and sha256 != sha:
+        raise ApiError(422, f"sha256: the upload hashes to {sha}, not {sha256}")
+    if not created:
+        response.status_code = 200
+    return AssetInfo(sha256=sha, size=size, created=created)
+
+
+@router.get(
+    "/{sha256}",
+    response_class=FileResponse,
+    responses={200: {"content": {"application/octet-stream": {}}}, **error_responses(401, 404, 422)},
+)
+def get_asset(sha256: str = ShaPath, farm: Farm = Depends(get_farm)):
+    if not farm.storage.has_asset(sha256):
+        raise ApiError(404, f"asset {sha256} not found")
+    return FileResponse(farm.storage.asset_path(sha256), media_type="application/octet-stream")
+
+
+@router.head("/{sha256}", responses=error_responses(401, 404, 422))
+def head_asset(sha256: str = ShaPath, farm: Farm = Depends(get_farm)) -> Response:
+    if not farm.storage.has_asset(sha256):
+        raise ApiError(404, f"asset {sha256} not found")
+    size = farm.storage.asset_path(sha256).stat().st_size
+    return Response(status_code=200, headers={"content-length": str(size)}, media_type="application/octet-stream")

@@ -1,0 +1,35 @@
+"""Liveness (the process answers) and readiness (Redis reachable, storage writable)."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel
+
+from ... import __version__
+from ..deps import Farm, get_farm
+
+router = APIRouter(tags=["health"])
+
+
+class Health(BaseModel):
+    status: str
+    version: str = __version__
+    redis: bool | None = None
+    storage: bool | None = None
+
+
+@router.get("/healthz", response_model=Health)
+def healthz() -> Health:
+    return Health(status="ok")
+
+
+@router.get("/readyz", response_model=Health, responses={503: {"model": Health}})
+def readyz(farm: Farm = Depends(get_farm)):
+    try:
+        redis_ok = farm.queue.ping()
+    except Exception:
+        redis_ok = False
+    storage_ok = farm.storage.writable()
+    body = Health(status="ok" if redis_ok and storage_ok else "unavailable", redis=redis_ok, storage=storage_ok)
+    return JSONResponse(body.model_dump(), status_code=200 if redis_ok and storage_ok else 503)

@@ -1,0 +1,220 @@
+"""Jobs: submit a Scene, list, inspect, cancel, retry, delete.
+
+``POST /v1/jobs`` validates the raw JSON body itself (not through FastAPI's
+body parsing) so that a bad scene gets 422 with the contract's own messages,
+each naming the field (``shapes[3].material.ior: must be > 1``); the OpenAPI
+document still describes the body as a `Scene`. A farm scene names meshes by
+asset hash: every hash must be an uploaded asset that parses as the format
+given, and asset triangles count against the limits. Nothing invalid is
+stored or enqueued, so nothing invalid reaches a worker.
+"""
+
+from __future__ import annotations
+
+import secrets
+import threading
+from collections import OrderedDict
+
+from fastapi import APIRouter, Depends, Path, Query, Request, Response
+
+from ...jobs import DEFAULT_PRIORITY, MAX_PRIORITY, MIN_PRIORITY, Job, JobList, JobState, SubmitResult
+from ...scene import Scene, SceneError, tile_grid, validate_scene
+from ...scene.meshfile import MeshFileError, load_mesh
+from ...scene.volumefile import grid_problem
+from ..deps import ApiError, Farm, error_responses, get_farm, require_client
+
+router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(require_client)])
+
+JOB_PATTERN = "^[0-9a-z]{6,32}$"
+JobPath = Path(..., pattern=JOB_PATTERN, description="job id")
+
+_SCENE_BODY = {
+    "requestBody": {
+        "required": True,
+        "description": "the scene to render (see the Scene schema); meshes are named by asset sha256",
+        "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Scene"}}},
+    }
+}
+
+# Parsed asset meshes: (sha256, format) -> triangle count, or the reason it does not parse.
+_mesh_facts: OrderedDict[tuple[str, str], int | str] = OrderedDict()
+_mesh_lock = threading.Lock()
+
+
+def _mesh_fact(farm: Farm, sha: str, fmt: str) -> int | str:
+    key = (sha, fmt)
+    with _mesh_lock:
+        if key in _mesh_facts:
+            return _mesh_facts[key]
+    try:
+        fact: int | str = int(load_mesh(farm.storage.asset_bytes(sha), fmt).faces.shape[0])
+    except MeshFileError as e:
+        fact = str(e)
+    with _mesh_lock:
+        _mesh_facts[key] = fact
+        while len(_mesh_facts) > 256:
+            _mesh_facts.popitem(last=False)
+    return fact
+
+
+def _check_farm_scene(scene: Scene, farm: Farm) -> list[str]:
+    """What the scene contract cannot know: the assets it names exist here and parse."""
+    errors = [
+        f"shapes[{i}].file: a farm scene names meshes by asset sha256; upload the file (clfarm submit does) and set asset"
+        for i, _ in scene.file_refs()
+    ]
+    if scene.volume_file_ref() is not None:
+        errors.append("volume.file: a farm scene names volume grids by asset sha256; upload the file (clfarm submit does) and set asset")
+    triangles = scene.inline_triangle_count()
+    for where, sha in scene.asset_refs():
+        if not farm.storage.has_asset(sha):
+            errors.append(f"{where}: unknown asset {sha} (upload it with POST /v1/assets)")
+            continue
+        if where == "volume.asset":
+            reason = grid_problem(farm.storage.asset_bytes(sha), scene.volume, farm.settings.limits.max_volume_voxels)
+            if reason:
+                errors.append(f"{where}: {reason}")
+            continue
+        index = int(where[len("shapes["):].split("]")[0])
+        fmt = scene.shapes[index].format or "obj"
+        fact = _mesh_fact(farm, sha, fmt)
+        if isinstance(fact, str):
+            errors.append(f"{where}: {fact}")
+        else:
+            triangles += fact
+    limit = farm.settings.limits.max_triangles
+    if triangles > limit and not errors:
+        errors.append(f"shapes: {triangles} triangles exceed the limit max_triangles={limit}")
+    return errors
+
+
+def _job_or_404(farm: Farm, job_id: str, tiles: bool = True) -> Job:
+    job = farm.queue.get_job(job_id, tiles=tiles)
+    if job is None:
+        raise ApiError(404, f"job {job_id} not found")
+    return job
+
+
+@router.post(
+    "",
+    status_code=201,
+    response_model=SubmitResult,
+    openapi_extra=_SCENE_BODY,
+    responses={
+        200: {"model": SubmitResult, "description": "the client token named a job submitted before"},
+        **error_responses(401, 409, 413, 422, 503),
+    },
+)
+async def submit_job(
+    request: Request,
+    response: Response,
+    priority: int = Query(default=DEFAULT_PRIORITY, ge=MIN_PRIORITY, le=MAX_PRIORITY, description="higher renders first"),
+    client_token: str | None = Query(
+        default=None, min_length=1, max_length=128, pattern="^[A-Za-z0-9._:-]+$",
+        description="idempotency key: a retried submit with the same token returns the first job",
+    ),
+    farm: Farm = Depends(get_farm),
+) -> SubmitResult:
+    limit = farm.settings.max_scene_bytes
+    length = request.headers.get("content-length")
+    if length is not None and length.isdigit() and int(length) > limit:
+        raise ApiError(413, f"scene of {length} bytes exceeds the limit of {limit} bytes (max_scene_bytes)")
+    body = bytearray()
+    async for chunk in request.stream():
+        body += chunk
+        if len(body) > limit:
+            raise ApiError(413, f"scene exceeds the limit of {limit} bytes (max_scene_bytes)")
+    from starlette.concurrency import run_in_threadpool
+
+    return await run_in_threadpool(_submit, farm, bytes(body), priority, client_token, response)
+
+
+def _submit(farm: Farm, body: bytes, priority: int, client_token: str | None, response: Response) -> SubmitResult:
+    if not body.strip():
+        raise ApiError(422, "body: a scene (JSON) is required")
+    try:
+        scene = validate_scene(body, farm.settings.limits)
+    except SceneError as e:
+        raise ApiError(422, "the scene is invalid", e.messages) from None
+    errors = _check_farm_scene(scene, farm)
+    if errors:
+        raise ApiError(422, "the scene is invalid", errors)
+    tiles = tile_grid(scene.film)
+    job_id = secrets.token_hex(6)
+    farm.storage.put_scene(job_id, scene.canonical_json())
+    fields = {
+        "name": scene.name,
+        "scene_sha256": scene.sha256(),
+        "width": scene.film.width,
+        "height": scene.film.height,
+        "spp": scene.integrator.spp,
+        "tile_size": scene.film.tile_size,
+    }
+    jid, created = farm.queue.submit(job_id, priority=priority, tiles=len(tiles), fields=fields, client_token=client_token)
+    if not created:
+        farm.storage.delete_job(job_id)
+        existing = _job_or_404(farm, jid, tiles=False)
+        if existing.scene_sha256 != fields["scene_sha256"] or existing.priority != priority:
+            raise ApiError(409, f"client_token: already used by job {jid} for a different scene or priority")
+        response.status_code = 200
+        return SubmitResult(id=jid, state=existing.state, tiles=existing.counts.total, created=False)
+    response.headers["Location"] = f"/v1/jobs/{jid}"
+    return SubmitResult(id=jid, state=JobState.queued, tiles=len(tiles), created=True)
+
+
+@router.get("", response_model=JobList, responses=error_responses(401, 422, 503))
+def list_jobs(
+    status: JobState | None = Query(default=None, description="only jobs in this state"),
+    limit: int = Query(default=50, ge=1, le=500),
+    cursor: int | None = Query(default=None, ge=0, description="next_cursor of the previous page"),
+    farm: Farm = Depends(get_farm),
+) -> JobList:
+    return farm.queue.list_jobs(state=status, limit=limit, cursor=cursor)
+
+
+@router.get("/{job_id}", response_model=Job, responses=error_responses(401, 404, 422, 503))
+def get_job(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Job:
+    return _job_or_404(farm, job_id)
+
+
+@router.get(
+    "/{job_id}/scene",
+    responses={200: {"content": {"application/json": {"schema": {"$ref": "#/components/schemas/Scene"}}}}, **error_responses(401, 404, 422)},
+)
+def get_scene(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Response:
+    text = farm.storage.scene_text(job_id)
+    if text is None:
+        raise ApiError(404, f"job {job_id} not found")
+    return Response(text, media_type="application/json")
+
+
+@router.post("/{job_id}/cancel", response_model=Job, responses=error_responses(401, 404, 409, 422, 503))
+def cancel_job(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Job:
+    status = farm.queue.cancel(job_id)
+    if status == "missing":
+        raise ApiError(404, f"job {job_id} not found")
+    if status != "ok":
+        raise ApiError(409, f"job {job_id} is {status}; only queued or running jobs can be cancelled")
+    return _job_or_404(farm, job_id, tiles=False)
+
+
+@router.post("/{job_id}/retry", response_model=Job, responses=error_responses(401, 404, 409, 422, 503))
+def retry_job(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Job:
+    status, _ = farm.queue.retry(job_id)
+    if status == "missing":
+        raise ApiError(404, f"job {job_id} not found")
+    if status != "ok":
+        raise ApiError(409, f"job {job_id} is {status}; only failed or cancelled jobs can be retried")
+    return _job_or_404(farm, job_id, tiles=False)
+
+
+@router.delete("/{job_id}", status_code=204, responses=error_responses(401, 404, 409, 422, 503))
+def delete_job(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Response:
+    status = farm.queue.delete(job_id)
+    if status == "missing":
+        raise ApiError(404, f"job {job_id} not found")
+    if status != "ok":
+        raise ApiError(409, f"job {job_id} is {status}; delete it once it has been assembled")
+    farm.storage.delete_job(job_id)
+    farm.assembler.forget(job_id)
+    return Response(status_code=204)

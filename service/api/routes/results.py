@@ -1,0 +1,135 @@
+"""Results of a job: the final EXR, the live preview, and tile EXRs (read, and uploaded by workers).
+
+A worker uploads a tile with ``PUT /v1/jobs/{id}/tiles/{n}.exr?fence=F&worker=W``.
+The API checks the fence token (a worker whose task was taken over gets 409
+and drops its result), checks that the EXR is the tile it claims to be,
+writes it atomically under the task's name, and then marks the tile done and
+XACKs it in one script. The upload that completes the last tile triggers the
+job's single finalize.
+"""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, Path, Query, Request, Response
+from fastapi.responses import FileResponse
+from pydantic import BaseModel
+
+from ...jobs import JobState, TileState
+from ...protocol.tile_result import TileResult
+from ...scene.tiles import splat_region
+from ..deps import ApiError, Farm, error_responses, get_farm, require_client, require_worker
+from .jobs import JobPath, _job_or_404
+
+router = APIRouter(prefix="/v1/jobs", tags=["results"])
+
+TilePath = Path(..., ge=0, description="tile index (row-major over the film window)")
+EXR = {"content": {"image/x-exr": {"schema": {"type": "string", "format": "binary"}}}}
+
+
+class UploadOutcome(BaseModel):
+    status: str
+    done: int
+    total: int
+
+
+@router.get(
+    "/{job_id}/image.exr",
+    response_class=FileResponse,
+    dependencies=[Depends(require_client)],
+    responses={200: EXR, **error_responses(401, 404, 409, 422)},
+)
+def get_image(job_id: str = JobPath, farm: Farm = Depends(get_farm)):
+    job = _job_or_404(farm, job_id, tiles=False)
+    path = farm.storage.image_path(job_id)
+    if job.state != JobState.done or not path.is_file():
+        raise ApiError(409, f"job {job_id} is {job.state.value}; the image exists once it is done")
+    return FileResponse(path, media_type="image/x-exr", filename=f"{job_id}.exr")
+
+
+@router.get(
+    "/{job_id}/preview.png",
+    dependencies=[Depends(require_client)],
+    responses={200: {"content": {"image/png": {}}}, **error_responses(401, 404, 422, 503)},
+)
+def get_preview(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Response:
+    job = _job_or_404(farm, job_id, tiles=False)
+    stored = farm.storage.preview_path(job_id)
+    if job.state == JobState.done and stored.is_file():
+        return FileResponse(stored, media_type="image/png")
+    png = farm.assembler.preview_png(job_id, job.counts.total)
+    if png is None:
+        raise ApiError(404, f"job {job_id} not found")
+    return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})
+
+
+@router.get(
+    "/{job_id}/tiles/{tile}.exr",
+    response_class=FileResponse,
+    dependencies=[Depends(require_client)],
+    responses={200: EXR, **error_responses(401, 404, 409, 422)},
+)
+def get_tile(job_id: str = JobPath, tile: int = TilePath, farm: Farm = Depends(get_farm)):
+    job = _job_or_404(farm, job_id, tiles=False)
+    if tile >= job.counts.total:
+        raise ApiError(404, f"tile: job {job_id} has {job.counts.total} tiles (0..{job.counts.total - 1})")
+    path = farm.storage.tile_path(job_id, tile)
+    if not path.is_file():
+        raise ApiError(409, f"tile {tile} of job {job_id} is not done yet")
+    return FileResponse(path, media_type="image/x-exr", filename=f"{job_id}-{tile}.exr")
+
+
+@router.put(
+    "/{job_id}/tiles/{tile}.exr",
+    response_model=UploadOutcome,
+    dependencies=[Depends(require_worker)],
+    openapi_extra={"requestBody": {"required": True, **EXR}},
+    responses=error_responses(401, 404, 409, 410, 413, 422, 503),
+)
+async def put_tile(
+    request: Request,
+    job_id: str = JobPath,
+    tile: int = TilePath,
+    fence: int = Query(..., ge=1, description="the fence token the claim returned"),
+    worker: str = Query(..., min_length=1, max_length=200, description="the uploading worker's id"),
+    farm: Farm = Depends(get_farm),
+) -> UploadOutcome:
+    limit = farm.settings.max_upload_bytes
+    body = bytearray()
+    async for chunk in request.stream():
+        body += chunk
+        if len(body) > limit:
+            raise ApiError(413, f"tile exceeds the limit of {limit} bytes (max_upload_bytes)")
+    from starlette.concurrency import run_in_threadpool
+
+    return await run_in_threadpool(_store_tile, farm, job_id, tile, fence, worker, bytes(body))
+
+
+def _store_tile(farm: Farm, job_id: str, tile: int, fence: int, worker: str, data: bytes) -> UploadOutcome:
+    state, current = farm.queue.tile_fence(job_id, tile)
+    if state is None:
+        raise ApiError(404, f"job {job_id} has no tile {tile}")
+    if state == TileState.done.value:
+        return UploadOutcome(status="duplicate", done=0, total=0)
+    if current != fence:
+        raise ApiError(409, f"fence: {fence} is stale (tile {tile} was taken over; current fence {current})")
+    scene, grid = farm.assembler.scene(job_id), farm.assembler.tiles(job_id)
+    if scene is None or grid is None:
+        raise ApiError(410, f"job {job_id} was deleted")
+    expected = grid[tile]
+    try:
+        result = TileResult.from_exr_bytes(data)
+    except (ValueError, OSError) as e:
+        raise ApiError(422, f"body: not a tile result EXR: {e}") from None
+    if result.tile != expected or result.region != splat_region(expected, scene.film):
+        raise ApiError(422, f"body: the EXR holds tile {result.tile}, not tile {tile} ({expected})")
+    # Written before the fence is re-checked atomically: a stale writer can only
+    # replace the file with identical bytes (the RNG is keyed by pixel and sample).
+    farm.storage.put_tile(job_id, tile, data)
+    status, done, total = farm.queue.complete(job_id, tile, fence, worker, result.seconds)
+    if status == "stale":
+        raise ApiError(409, f"fence: {fence} is stale (tile {tile} was taken over)")
+    if status == "gone":
+        raise ApiError(410, f"job {job_id} is no longer rendering (cancelled, failed or deleted)")
+    if status == "finalize":
+        farm.assembler.finalize_soon(job_id)
+    return UploadOutcome(status=status, done=done, total=total)

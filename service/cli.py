@@ -1,0 +1,398 @@
+"""The `clfarm` command line (typer + rich).
+
+Farm client commands talk HTTP to the API named by ``--url`` / ``CLFARM_URL``:
+``submit``, ``status``, ``watch``, ``fetch``, ``cancel``, ``retry``,
+``workers``. ``serve`` and ``worker`` run the two kinds of farm process;
+``up`` runs a whole farm here (Redis, API, N workers) until Ctrl-C.
+
+``render SCENE -o OUT.exr`` goes through a farm: the configured one (when
+``CLFARM_URL`` is set), else a temporary local farm that it starts and stops
+(a private Redis on a unix socket, the API, a worker). ``--in-process``
+renders in this process instead (the worker is imported only then).
+
+Exit codes: 0 done; 1 the job failed or was cancelled; 2 bad input (the
+scene's field-naming messages are printed); 3 the farm cannot be reached.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from .settings import Settings
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, help="clfarm: a distributed OpenCL render farm.")
+console = Console(stderr=True)
+out = Console()
+
+EXIT_FAILED, EXIT_BAD_INPUT, EXIT_UNREACHABLE = 1, 2, 3
+
+
+# -- settings -----------------------------------------------------------------------------
+@app.callback()
+def _global(
+    ctx: typer.Context,
+    url: Optional[str] = typer.Option(None, "--url", help="API of a running farm [env CLFARM_URL]"),
+    redis_url: Optional[str] = typer.Option(None, "--redis-url", help="the farm's Redis [env CLFARM_REDIS_URL]"),
+    token: Optional[str] = typer.Option(None, "--token", help="bearer token [env CLFARM_TOKEN]"),
+    data: Optional[Path] = typer.Option(None, "--data", help="storage directory [env CLFARM_DATA]"),
+):
+    """Flags override the CLFARM_* environment variables (one Settings class)."""
+    overrides = {k: v for k, v in {"url": url, "redis_url": redis_url, "token": token, "data": data}.items() if v is not None}
+    ctx.obj = Settings(**overrides)
+
+
+def _settings(ctx: typer.Context, **more) -> Settings:
+    s: Settings = ctx.obj or Settings()
+    return s.model_copy(update={k: v for k, v in more.items() if v is not None}) if more else s
+
+
+def _client(settings: Settings):
+    from .client import FarmClient
+
+    if not settings.url:
+        console.print("[red]no farm configured[/]: set CLFARM_URL or pass --url (or run `clfarm up`)")
+        raise typer.Exit(EXIT_UNREACHABLE)
+    return FarmClient(settings.url, settings.token)
+
+
+def _fail_on_errors(fn):
+    """Print farm and scene errors plainly (no traceback) with the right exit code."""
+    import functools
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        import httpx
+
+        from .client import FarmError
+        from .scene import SceneError
+
+        try:
+            return fn(*args, **kwargs)
+        except SceneError as e:
+            console.print("[red]the scene is invalid:[/]")
+            for m in e.messages:
+                console.print(f"  {m}", markup=False, highlight=False)
+            raise typer.Exit(EXIT_BAD_INPUT)
+        except FarmError as e:
+            console.print(f"[red]{e.detail}[/]", highlight=False)
+            for m in e.errors:
+                if m != e.detail:
+                    console.print(f"  {m}", markup=False, highlight=False)
+            raise typer.Exit(EXIT_BAD_INPUT if 400 <= e.status < 500 else EXIT_UNREACHABLE)
+        except httpx.TransportError as e:
+            console.print(f"[red]cannot reach the farm[/]: {e}")
+            raise typer.Exit(EXIT_UNREACHABLE)
+        except FileNotFoundError as e:
+            console.print(f"[red]{e}[/]")
+            raise typer.Exit(EXIT_BAD_INPUT)
+
+    return wrapper
+
+
+# -- submitting and watching ----------------------------------------------------------------
+def _submit(settings: Settings, client, scene_path: Path, priority: int, spp: int | None, client_token: str | None) -> dict:
+    from .client import apply_overrides, load_scene_file, prepare_scene
+
+    data = apply_overrides(load_scene_file(scene_path), spp)
+    data = prepare_scene(data, scene_path.parent, client, settings.limits)
+    return client.submit(data, priority=priority, client_token=client_token)
+
+
+def _watch(client, job_id: str, quiet: bool = False) -> dict:
+    """Follow the job's events with a tile progress bar; returns the final job."""
+    with Progress(
+        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("tiles"),
+        TimeElapsedColumn(), console=console, transient=False, disable=quiet,
+    ) as bar:
+        task = bar.add_task(f"{job_id} queued", total=None)
+        for kind, data in client.events(job_id):
+            if kind == "snapshot":
+                bar.update(task, total=data["counts"]["total"], completed=data["counts"]["done"],
+                           description=f"{job_id} {data['state']}")
+            elif kind == "progress":
+                bar.update(task, total=data["total"], completed=data["done"])
+            elif kind == "state":
+                bar.update(task, description=f"{job_id} {data['state']}")
+            elif kind == "error" and not quiet:
+                where = f"tile {data['tile']} on {data.get('worker')}: " if "tile" in data else ""
+                bar.console.print(f"[yellow]{where}{data.get('message')}[/]", highlight=False)
+            elif kind == "takeover" and not quiet:
+                bar.console.print(f"[yellow]tile {data['tile']}: {data.get('previous')} went silent; "
+                                  f"taken over by {data['worker']}[/]", highlight=False)
+    return client.job(job_id)
+
+
+def _report_end(job: dict) -> int:
+    if job["state"] == "done":
+        return 0
+    console.print(f"[red]job {job['id']} {job['state']}[/]" + (f": {job['error']}" if job.get("error") else ""), highlight=False)
+    for line in job.get("log", [])[-10:]:
+        console.print(f"  {line}", markup=False, highlight=False)
+    return EXIT_FAILED
+
+
+@app.command()
+@_fail_on_errors
+def submit(
+    ctx: typer.Context,
+    scene: Path = typer.Argument(..., help="scene JSON; meshes named by path are uploaded"),
+    priority: int = typer.Option(50, "--priority", "-p", min=0, max=100, help="0-100, higher first"),
+    spp: Optional[int] = typer.Option(None, "--spp", min=1, help="override the samples per pixel"),
+    client_token: Optional[str] = typer.Option(None, "--client-token", help="idempotency key: resubmitting returns the same job"),
+    wait: bool = typer.Option(False, "--wait", help="watch until the job ends"),
+):
+    """Upload the scene's meshes and submit it; prints the job id."""
+    settings = _settings(ctx)
+    with _client(settings) as client:
+        res = _submit(settings, client, scene, priority, spp, client_token)
+        out.print(res["id"])
+        if wait:
+            raise typer.Exit(_report_end(_watch(client, res["id"])))
+
+
+@app.command()
+@_fail_on_errors
+def status(
+    ctx: typer.Context,
+    job: Optional[str] = typer.Argument(None, help="a job id; without it, the recent jobs"),
+    state: Optional[str] = typer.Option(None, "--state", help="list only jobs in this state"),
+    limit: int = typer.Option(20, "--limit", min=1, max=500),
+    as_json: bool = typer.Option(False, "--json", help="print the API's JSON"),
+):
+    """A job's state, counts and failing tiles, or a table of recent jobs."""
+    with _client(_settings(ctx)) as client:
+        if job is None:
+            page = client.jobs(status=state, limit=limit)
+            if as_json:
+                out.print_json(json.dumps(page))
+                return
+            table = Table("id", "name", "state", "priority", "tiles", "error")
+            for j in page["jobs"]:
+                c = j["counts"]
+                table.add_row(j["id"], j["name"], j["state"], str(j["priority"]), f"{c['done']}/{c['total']}", (j.get("error") or "")[:60])
+            out.print(table)
+            return
+        j = client.job(job)
+        if as_json:
+            out.print_json(json.dumps(j))
+            return
+        c = j["counts"]
+        out.print(f"[bold]{j['id']}[/] {j['name']}: [bold]{j['state']}[/]  priority {j['priority']}  "
+                  f"tiles {c['done']}/{c['total']} done, {c['rendering']} rendering, {c['queued']} queued, {c['failed']} failed")
+        if j.get("error"):
+            out.print(f"[red]error:[/] {j['error']}", highlight=False)
+        for t in j.get("tiles") or []:
+            if t["state"] in ("rendering", "failed") or t.get("error"):
+                out.print(f"  tile {t['index']}: {t['state']} attempts {t['attempts']} worker {t.get('worker')}"
+                          + (f" error: {t['error']}" if t.get("error") else ""), highlight=False)
+
+
+@app.command()
+@_fail_on_errors
+def watch(ctx: typer.Context, job: str = typer.Argument(...)):
+    """Live tile progress from the job's event stream, until it ends."""
+    with _client(_settings(ctx)) as client:
+        raise typer.Exit(_report_end(_watch(client, job)))
+
+
+@app.command()
+@_fail_on_errors
+def fetch(
+    ctx: typer.Context,
+    job: str = typer.Argument(...),
+    output: Path = typer.Option(..., "-o", "--output", help="where to write the EXR"),
+    preview: Optional[Path] = typer.Option(None, "--preview", help="also write the PNG preview here"),
+):
+    """Download a finished job's EXR."""
+    with _client(_settings(ctx)) as client:
+        size = client.fetch_image(job, output)
+        if preview:
+            client.fetch_preview(job, preview)
+        console.print(f"wrote {output} ({size} bytes)")
+
+
+@app.command()
+@_fail_on_errors
+def cancel(ctx: typer.Context, job: str = typer.Argument(...)):
+    """Cancel a queued or running job (rendering workers stop within about a second)."""
+    with _client(_settings(ctx)) as client:
+        out.print(f"{job} {client.cancel(job)['state']}")
+
+
+@app.command()
+@_fail_on_errors
+def retry(ctx: typer.Context, job: str = typer.Argument(...)):
+    """Requeue the unfinished tiles of a failed or cancelled job."""
+    with _client(_settings(ctx)) as client:
+        out.print(f"{job} {client.retry(job)['state']}")
+
+
+@app.command()
+@_fail_on_errors
+def workers(ctx: typer.Context, as_json: bool = typer.Option(False, "--json")):
+    """The farm's workers and what they are rendering."""
+    with _client(_settings(ctx)) as client:
+        rows = client.workers()
+        if as_json:
+            out.print_json(json.dumps(rows))
+            return
+        table = Table("id", "alive", "device", "job", "tile", "done", "failed")
+        for w in rows:
+            table.add_row(w["id"], "yes" if w["alive"] else "no", w["device"], w.get("job") or "",
+                          "" if w.get("tile") is None else str(w["tile"]), str(w["tiles_done"]), str(w["tiles_failed"]))
+        out.print(table)
+
+
+# -- farm processes -------------------------------------------------------------------------
+@app.command()
+def serve(
+    ctx: typer.Context,
+    host: Optional[str] = typer.Option(None, "--host", help="[env CLFARM_HOST, default 127.0.0.1]"),
+    port: Optional[int] = typer.Option(None, "--port", help="[env CLFARM_PORT, default 8000]"),
+):
+    """Run the API (needs CLFARM_REDIS_URL and a storage directory, CLFARM_DATA)."""
+    import uvicorn
+
+    from .api.app import create_app
+
+    settings = _settings(ctx, host=host, port=port)
+    if not settings.redis_url:
+        console.print("[red]clfarm serve needs a Redis[/]: set CLFARM_REDIS_URL (or run `clfarm up`)")
+        raise typer.Exit(EXIT_UNREACHABLE)
+    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="warning", timeout_graceful_shutdown=5)
+
+
+@app.command()
+def worker(ctx: typer.Context):
+    """Run a worker (needs CLFARM_REDIS_URL and CLFARM_URL; waits for both with backoff)."""
+    from worker.loop import run
+
+    run(_settings(ctx))
+
+
+@app.command()
+def up(
+    ctx: typer.Context,
+    n_workers: Optional[int] = typer.Option(None, "--workers", "-w", min=0, help="worker processes [env CLFARM_WORKERS, default 1]"),
+    port: Optional[int] = typer.Option(None, "--port", help="API port [default 8000]"),
+):
+    """The whole farm here: Redis (private, on a unix socket, unless CLFARM_REDIS_URL), the API and N workers."""
+    from .localfarm import LocalFarm
+
+    settings = _settings(ctx)
+    farm = LocalFarm(settings, workers=settings.workers if n_workers is None else n_workers, port=port or settings.port)
+    try:
+        farm.start()
+    except Exception as e:
+        console.print(f"[red]the farm did not start:[/] {e}", highlight=False)
+        raise typer.Exit(EXIT_UNREACHABLE)
+    console.print(f"farm up: API {farm.url}  Redis {farm.redis_url}  {len(farm.workers)} worker(s)  data {farm.data}")
+    console.print(f"  export CLFARM_URL={farm.url}    logs in {farm.logs}    Ctrl-C stops everything")
+    try:
+        while True:
+            time.sleep(0.5)
+            if farm.api is not None and farm.api.poll() is not None:
+                console.print(f"[red]the API exited[/]; see {farm.logs / 'api.log'}")
+                break
+    except KeyboardInterrupt:
+        console.print("stopping: workers give back their tiles, then the API and Redis stop")
+    finally:
+        farm.stop()
+
+
+# -- render -----------------------------------------------------------------------------
+def _render_in_process(settings: Settings, scene_path: Path, data: dict, output: Path, preview: Path | None) -> None:
+    from . import __version__
+    from .imaging.exr import frame_metadata, write_exr
+    from .imaging.preview import write_png
+    from .scene import tile_grid, validate_scene
+
+    scene = validate_scene(data, settings.limits)
+    from worker.assets import AssetSource
+    from worker.render import render_frame
+
+    total = len(tile_grid(scene.film))
+    with Progress(TextColumn("[bold]rendering"), BarColumn(), MofNCompleteColumn(), TextColumn("tiles"),
+                  TimeElapsedColumn(), console=console) as bar:
+        task = bar.add_task("render", total=total)
+        image, seconds = render_frame(scene, AssetSource(base_dir=scene_path.parent),
+                                      progress=lambda done, n: bar.update(task, completed=done, total=n))
+    write_exr(output, image, frame_metadata(scene, seconds, __version__), half=scene.film.half)
+    if preview:
+        write_png(preview, image)
+    console.print(f"wrote {output} in {seconds:.2f} s")
+
+
+def _render_on_farm(settings: Settings, url: str, scene_path: Path, data: dict, output: Path, preview: Path | None) -> int:
+    from .client import FarmClient, prepare_scene
+
+    with FarmClient(url, settings.token) as client:
+        farm_scene = prepare_scene(data, scene_path.parent, client, settings.limits)
+        res = client.submit(farm_scene)
+        job = _watch(client, res["id"])
+        code = _report_end(job)
+        if code == 0:
+            client.fetch_image(res["id"], output)
+            if preview:
+                client.fetch_preview(res["id"], preview)
+            console.print(f"wrote {output} (job {res['id']}, {job.get('render_seconds') or 0:.2f} s on the farm)")
+        return code
+
+
+@app.command()
+@_fail_on_errors
+def render(
+    ctx: typer.Context,
+    scene: Path = typer.Argument(..., help="scene JSON"),
+    output: Path = typer.Option(..., "-o", "--output", help="the EXR to write"),
+    spp: Optional[int] = typer.Option(None, "--spp", min=1, help="override the samples per pixel"),
+    preview: Optional[Path] = typer.Option(None, "--preview", help="also write a PNG preview"),
+    in_process: bool = typer.Option(False, "--in-process", help="render in this process, without a farm"),
+    n_workers: int = typer.Option(1, "--workers", min=1, help="workers of the temporary farm"),
+):
+    """Render a scene to an EXR: through the configured farm, or a temporary local one."""
+    from .client import apply_overrides, load_scene_file
+    from .scene import validate_scene
+
+    settings = _settings(ctx)
+    data = apply_overrides(load_scene_file(scene), spp)
+    validate_scene(data, settings.limits)  # a bad scene fails here, before any farm starts
+    if in_process:
+        _render_in_process(settings, scene, data, output, preview)
+        return
+    if settings.url:
+        raise typer.Exit(_render_on_farm(settings, settings.url, scene, data, output, preview))
+    from .localfarm import LocalFarm
+
+    with tempfile.TemporaryDirectory(prefix="clfarm-") as tmp:
+        # A private Redis always: a temporary farm must not hand its tiles to another farm's workers.
+        farm = LocalFarm(settings, workers=n_workers, data_dir=tmp, redis_url="")
+        console.print("starting a temporary local farm (set CLFARM_URL to use a running one)")
+        try:
+            farm.start()
+        except Exception as e:
+            console.print(f"[red]the temporary farm did not start:[/] {e}", highlight=False)
+            raise typer.Exit(EXIT_UNREACHABLE)
+        try:
+            code = _render_on_farm(settings, farm.url, scene, data, output, preview)
+        finally:
+            farm.stop()
+        raise typer.Exit(code)
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

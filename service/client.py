@@ -1,0 +1,222 @@
+"""The API's HTTP client, as the CLI (and the benchmarks) use it.
+
+`prepare_scene` turns a scene file into a farm scene: every mesh named by
+``file`` (a path relative to the scene file) is uploaded as an asset and
+named by its sha256 instead. `FarmClient.events` follows a job's SSE stream
+and reconnects with ``Last-Event-ID`` (backing off) when the API restarts.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import time
+from pathlib import Path
+from typing import Any, Iterator
+
+import httpx
+
+from .scene import validate_scene
+from .scene.limits import Limits
+
+
+class FarmError(RuntimeError):
+    def __init__(self, status: int, detail: str, errors: list[str] | None = None):
+        self.status = status
+        self.detail = detail
+        self.errors = errors or []
+        super().__init__(f"HTTP {status}: {detail}")
+
+
+def _raise_for(resp: httpx.Response) -> None:
+    if resp.status_code < 400:
+        return
+    try:
+        body = resp.json()
+        raise FarmError(resp.status_code, str(body.get("detail", resp.text)), list(body.get("errors") or []))
+    except ValueError:
+        raise FarmError(resp.status_code, resp.text[:500]) from None
+
+
+class FarmClient:
+    def __init__(self, url: str, token: str | None = None, timeout: float = 60.0):
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        self.url = url.rstrip("/")
+        self.http = httpx.Client(base_url=self.url, headers=headers, timeout=timeout)
+
+    def close(self) -> None:
+        self.http.close()
+
+    def __enter__(self) -> "FarmClient":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _json(self, method: str, url: str, **kw) -> Any:
+        resp = self.http.request(method, url, **kw)
+        _raise_for(resp)
+        return resp.json() if resp.content else None
+
+    # -- assets and jobs -----------------------------------------------------------------
+    def upload_asset(self, data: bytes) -> str:
+        sha = hashlib.sha256(data).hexdigest()
+        if self.http.head(f"/v1/assets/{sha}").status_code == 200:
+            return sha
+        return self._json("POST", "/v1/assets", params={"sha256": sha}, content=data,
+                          headers={"content-type": "application/octet-stream"})["sha256"]
+
+    def submit(self, scene: dict, priority: int = 50, client_token: str | None = None) -> dict:
+        params: dict[str, Any] = {"priority": priority}
+        if client_token:
+            params["client_token"] = client_token
+        return self._json("POST", "/v1/jobs", params=params, content=json.dumps(scene),
+                          headers={"content-type": "application/json"})
+
+    def job(self, job_id: str, tiles: bool = True) -> dict:
+        return self._json("GET", f"/v1/jobs/{job_id}")
+
+    def jobs(self, status: str | None = None, limit: int = 50, cursor: int | None = None) -> dict:
+        params: dict[str, Any] = {"limit": limit}
+        if status:
+            params["status"] = status
+        if cursor is not None:
+            params["cursor"] = cursor
+        return self._json("GET", "/v1/jobs", params=params)
+
+    def cancel(self, job_id: str) -> dict:
+        return self._json("POST", f"/v1/jobs/{job_id}/cancel")
+
+    def retry(self, job_id: str) -> dict:
+        return self._json("POST", f"/v1/jobs/{job_id}/retry")
+
+    def delete(self, job_id: str) -> None:
+        self._json("DELETE", f"/v1/jobs/{job_id}")
+
+    def workers(self) -> list[dict]:
+        return self._json("GET", "/v1/workers")
+
+    def download(self, path: str, out: Path) -> int:
+        """Stream a result to ``out`` atomically; returns its size."""
+        out = Path(out)
+        tmp = out.with_name(f".{out.name}.part")
+        with self.http.stream("GET", path) as resp:
+            if resp.status_code >= 400:
+                resp.read()
+                _raise_for(resp)
+            size = 0
+            with open(tmp, "wb") as f:
+                for chunk in resp.iter_bytes():
+                    f.write(chunk)
+                    size += len(chunk)
+        tmp.replace(out)
+        return size
+
+    def fetch_image(self, job_id: str, out: Path) -> int:
+        return self.download(f"/v1/jobs/{job_id}/image.exr", out)
+
+    def fetch_preview(self, job_id: str, out: Path) -> int:
+        return self.download(f"/v1/jobs/{job_id}/preview.png", out)
+
+    # -- events ------------------------------------------------------------------------------
+    def events(self, job_id: str, reconnect_for: float = 120.0) -> Iterator[tuple[str, dict]]:
+        """(event type, data) until the job ends; survives API restarts for ``reconnect_for`` seconds."""
+        last_id: str | None = None
+        delay, down_since = 0.2, None
+        while True:
+            headers = {"Last-Event-ID": last_id} if last_id else {}
+            try:
+                with self.http.stream("GET", f"/v1/jobs/{job_id}/events", headers=headers,
+                                      timeout=httpx.Timeout(60.0, read=60.0)) as resp:
+                    if resp.status_code >= 400:
+                        resp.read()
+                        _raise_for(resp)
+                    down_since, delay = None, 0.2
+                    kind, data, eid = "message", [], None
+                    for line in resp.iter_lines():
+                        if line == "":
+                            if data:
+                                if eid:
+                                    last_id = eid
+                                payload = json.loads("\n".join(data))
+                                yield kind, payload
+                                if kind in ("state",) and payload.get("state") in ("done", "failed", "cancelled"):
+                                    return
+                                if kind == "snapshot" and payload.get("state") in ("done", "failed", "cancelled"):
+                                    return
+                                if kind == "error" and "tile" not in payload and "not found" in payload.get("message", ""):
+                                    return
+                            kind, data, eid = "message", [], None
+                        elif line.startswith(":"):
+                            continue
+                        else:
+                            field, _, value = line.partition(":")
+                            value = value[1:] if value.startswith(" ") else value
+                            if field == "event":
+                                kind = value
+                            elif field == "data":
+                                data.append(value)
+                            elif field == "id":
+                                eid = value
+                # The server ended the stream without a terminal state (deleted job): stop.
+                return
+            except (httpx.TransportError, FarmError) as e:
+                if isinstance(e, FarmError) and e.status < 500:
+                    raise
+                down_since = down_since or time.monotonic()
+                if time.monotonic() - down_since > reconnect_for:
+                    raise
+                time.sleep(delay)
+                delay = min(delay * 2, 5.0)
+
+
+def load_scene_file(path: Path) -> dict:
+    try:
+        return json.loads(Path(path).read_text())
+    except OSError as e:
+        raise FileNotFoundError(f"cannot read {path}: {e.strerror}") from None
+    except json.JSONDecodeError as e:
+        from .scene import SceneError
+
+        raise SceneError([f"scene is not valid JSON: {e.msg} at line {e.lineno} column {e.colno}"]) from None
+
+
+def apply_overrides(data: dict, spp: int | None = None) -> dict:
+    data = copy.deepcopy(data)
+    if spp is not None:
+        integrator = data.setdefault("integrator", {})
+        if isinstance(integrator, dict):
+            integrator["spp"] = spp
+    return data
+
+
+def prepare_scene(data: dict, base_dir: Path, client: FarmClient, limits: Limits) -> dict:
+    """Validate locally, upload the mesh files the scene names by path, and name them by hash instead."""
+    scene = validate_scene(data, limits)  # SceneError with field-naming messages
+    data = copy.deepcopy(data)
+    for i, name in scene.file_refs():
+        path = Path(name) if Path(name).is_absolute() else Path(base_dir) / name
+        try:
+            blob = path.read_bytes()
+        except OSError as e:
+            from .scene import SceneError
+
+            raise SceneError([f"shapes[{i}].file: cannot read {path}: {e.strerror}"]) from None
+        shape = data["shapes"][i]
+        shape.pop("file", None)
+        shape["asset"] = client.upload_asset(blob)
+        shape["format"] = scene.shapes[i].format
+    name = scene.volume_file_ref()
+    if name is not None:
+        path = Path(name) if Path(name).is_absolute() else Path(base_dir) / name
+        try:
+            blob = path.read_bytes()
+        except OSError as e:
+            from .scene import SceneError
+
+            raise SceneError([f"volume.file: cannot read {path}: {e.strerror}"]) from None
+        data["volume"].pop("file", None)
+        data["volume"]["asset"] = client.upload_asset(blob)
+        data["volume"]["format"] = scene.volume.format
+    return data

@@ -1,0 +1,147 @@
+"""The farm's storage directory, owned by the API (workers reach it over HTTP).
+
+Layout under the root::
+
+    assets/<aa>/<sha256>          uploaded meshes and volumes, content-addressed
+    jobs/<id>/scene.json          the validated scene as submitted
+    jobs/<id>/tiles/<n>.exr       tile results (the name is the task: job + tile)
+    jobs/<id>/image.exr           the final frame
+    jobs/<id>/preview.png         the tone-mapped preview
+    tmp/                          uploads in progress
+
+Every write goes to a temporary file in the same folder and is then renamed
+over the target, so a reader (or a crash) never sees half a file; a tile
+written twice (at-least-once delivery) is replaced whole by identical bytes.
+Assets and scenes are fsync-ed first; tiles are not (see `put_tile`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import secrets
+import shutil
+from pathlib import Path
+from typing import AsyncIterator
+
+SHA256 = re.compile(r"^[0-9a-f]{64}$")
+JOB_ID = re.compile(r"^[0-9a-z]{6,32}$")
+
+
+class TooLarge(Exception):
+    def __init__(self, limit: int):
+        self.limit = limit
+        super().__init__(f"upload exceeds the limit of {limit} bytes")
+
+
+def _tmp_name(target: Path) -> Path:
+    return target.with_name(f".{target.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+
+
+def write_atomic(target: Path, data: bytes, durable: bool = True) -> None:
+    """Temporary file + rename; ``durable`` also fsyncs it before the rename."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _tmp_name(target)
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            if durable:
+                f.flush()
+                os.fsync(f.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+class Storage:
+    def __init__(self, root: str | os.PathLike):
+        self.root = Path(root)
+
+    def ensure(self) -> None:
+        for sub in ("assets", "jobs", "tmp"):
+            (self.root / sub).mkdir(parents=True, exist_ok=True)
+
+    def writable(self) -> bool:
+        """True if a file can be created and removed under the root (readiness)."""
+        try:
+            self.ensure()
+            probe = self.root / "tmp" / f".probe.{os.getpid()}.{secrets.token_hex(4)}"
+            probe.write_bytes(b"ok")
+            probe.unlink()
+            return True
+        except OSError:
+            return False
+
+    # -- assets --------------------------------------------------------------------------
+    def asset_path(self, sha256: str) -> Path:
+        if not SHA256.match(sha256):
+            raise ValueError("not a sha256")
+        return self.root / "assets" / sha256[:2] / sha256
+
+    def has_asset(self, sha256: str) -> bool:
+        return SHA256.match(sha256) is not None and self.asset_path(sha256).is_file()
+
+    def asset_bytes(self, sha256: str) -> bytes:
+        return self.asset_path(sha256).read_bytes()
+
+    async def put_asset_stream(self, chunks: AsyncIterator[bytes], max_bytes: int) -> tuple[str, int, bool]:
+        """Store a streamed upload under its sha256: (sha256, size, created). Raises TooLarge past max_bytes."""
+        self.ensure()
+        tmp = _tmp_name(self.root / "tmp" / "upload")
+        h = hashlib.sha256()
+        size = 0
+        try:
+            with open(tmp, "wb") as f:
+                async for chunk in chunks:
+                    size += len(chunk)
+                    if size > max_bytes:
+                        raise TooLarge(max_bytes)
+                    h.update(chunk)
+                    f.write(chunk)
+                f.flush()
+                os.fsync(f.fileno())
+            sha = h.hexdigest()
+            target = self.asset_path(sha)
+            if target.is_file():
+                tmp.unlink()
+                return sha, size, False
+            target.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(tmp, target)
+            return sha, size, True
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+
+    # -- jobs ------------------------------------------------------------------------------
+    def job_dir(self, job_id: str) -> Path:
+        if not JOB_ID.match(job_id):
+            raise ValueError("not a job id")
+        return self.root / "jobs" / job_id
+
+    def put_scene(self, job_id: str, canonical_json: str) -> None:
+        write_atomic(self.job_dir(job_id) / "scene.json", canonical_json.encode())
+
+    def scene_text(self, job_id: str) -> str | None:
+        try:
+            return (self.job_dir(job_id) / "scene.json").read_text()
+        except (OSError, ValueError):
+            return None
+
+    def tile_path(self, job_id: str, tile: int) -> Path:
+        return self.job_dir(job_id) / "tiles" / f"{int(tile)}.exr"
+
+    def put_tile(self, job_id: str, tile: int, data: bytes) -> None:
+        # No fsync (it was a third of an upload's cost): a tile lost to a power cut
+        # is found missing at assembly and rendered again, so nothing is lost.
+        write_atomic(self.tile_path(job_id, tile), data, durable=False)
+
+    def image_path(self, job_id: str) -> Path:
+        return self.job_dir(job_id) / "image.exr"
+
+    def preview_path(self, job_id: str) -> Path:
+        return self.job_dir(job_id) / "preview.png"
+
+    def delete_job(self, job_id: str) -> None:
+        shutil.rmtree(self.job_dir(job_id), ignore_errors=True)

@@ -1,0 +1,156 @@
+"""Fixtures for farm tests: a real redis-server on a unix socket, a real uvicorn on
+127.0.0.1 (a free port), real worker processes — all started through
+`service.localfarm.LocalFarm`, the same code `clfarm up` runs.
+
+Tests import what they use: ``from farm_fixtures import farm_factory, tiny_scene, ...``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+import pytest
+
+from service.client import FarmClient
+from service.localfarm import LocalFarm
+from service.redis_server import PrivateRedis
+from service.settings import Settings
+
+TESTS = Path(__file__).resolve().parent
+REPO = TESTS.parent
+TERMINAL = ("done", "failed", "cancelled")
+
+
+def tiny_scene(width: int = 32, height: int = 32, tile: int = 16, spp: int = 8, seed: int = 1, name: str = "tiny") -> dict:
+    """A small lit scene: a diffuse sphere on a floor under an area light."""
+    return {
+        "name": name,
+        "camera": {"eye": [0, 1, 4], "target": [0, 0.6, 0], "fov": 40},
+        "film": {"width": width, "height": height, "tile_size": tile, "filter": {"type": "gaussian"}},
+        "integrator": {"type": "path", "spp": spp, "max_depth": 4, "seed": seed},
+        "materials": {"red": {"type": "diffuse", "reflectance": [0.7, 0.3, 0.2]}},
+        "shapes": [
+            {"type": "sphere", "center": [0, 0.6, 0], "radius": 0.6, "material": "red"},
+            {"type": "rectangle", "transform": [{"scale": 4}, {"rotate_x": -90}]},
+            {"type": "rectangle", "emission": [6, 6, 6],
+             "transform": [{"scale": 0.5}, {"rotate_x": 90}, {"translate": [0, 2.5, 0]}]},
+        ],
+        "lights": [{"type": "environment", "radiance": [0.1, 0.1, 0.15]}],
+    }
+
+
+class TestFarm(LocalFarm):
+    """A LocalFarm with a client and waiting helpers."""
+
+    client: FarmClient
+
+    def start(self, timeout: float = 60.0) -> "TestFarm":
+        super().start(timeout)
+        self.client = FarmClient(self.url)
+        return self
+
+    def stop(self, timeout: float = 15.0) -> None:
+        if getattr(self, "client", None) is not None:
+            self.client.close()
+        super().stop(timeout)
+
+    def wait_job(self, job_id: str, states=TERMINAL, timeout: float = 90.0) -> dict:
+        deadline = time.monotonic() + timeout
+        while True:
+            job = self.client.job(job_id)
+            if job["state"] in states:
+                return job
+            if time.monotonic() > deadline:
+                raise AssertionError(f"job {job_id} still {job['state']} after {timeout} s: {job['counts']}\n"
+                                     + "\n".join(self.log_tail(f"worker{i}", 15) for i in range(len(self.workers))))
+            time.sleep(0.05)
+
+    def wait_workers(self, n: int, timeout: float = 60.0) -> list[dict]:
+        deadline = time.monotonic() + timeout
+        while True:
+            alive = [w for w in self.client.workers() if w["alive"] and w["device"]]
+            if len(alive) >= n:
+                return alive
+            if time.monotonic() > deadline:
+                raise AssertionError(f"{len(alive)} of {n} workers registered:\n" + self.log_tail("worker0"))
+            time.sleep(0.05)
+
+
+@contextlib.contextmanager
+def start_farm(data: Path, workers: int = 1, lease: float = 2.0, env: dict | None = None, **settings) -> Iterator[TestFarm]:
+    # Settings reach the farm's processes as CLFARM_* variables, as they would in production.
+    env = {**{f"CLFARM_{k.upper()}": str(v) for k, v in settings.items()}, **(env or {})}
+    farm = TestFarm(Settings(lease_seconds=lease, **settings), workers=workers, data_dir=data, redis_url="", extra_env=env)
+    farm.start()
+    try:
+        yield farm
+    finally:
+        farm.stop()
+
+
+@pytest.fixture
+def farm_factory(tmp_path):
+    """farm_factory(workers=1, lease=2.0, env={...}) -> a started TestFarm (stopped after the test)."""
+    stack = contextlib.ExitStack()
+    count = [0]
+
+    def make(**kw) -> TestFarm:
+        count[0] += 1
+        return stack.enter_context(start_farm(tmp_path / f"farm{count[0]}", **kw))
+
+    with stack:
+        yield make
+
+
+@pytest.fixture(scope="module")
+def shared_farm(tmp_path_factory) -> Iterator[TestFarm]:
+    """One farm with two workers for the tests of a module that do not break it."""
+    with start_farm(tmp_path_factory.mktemp("farm"), workers=2) as farm:
+        farm.wait_workers(2)
+        yield farm
+
+
+@pytest.fixture(scope="module")
+def api_farm(tmp_path_factory) -> Iterator[TestFarm]:
+    """Redis and the API, no workers: nothing submitted is ever rendered."""
+    with start_farm(tmp_path_factory.mktemp("api"), workers=0, max_upload_bytes=64 * 1024) as farm:
+        yield farm
+
+
+@pytest.fixture
+def redis_server(tmp_path) -> Iterator[PrivateRedis]:
+    server = PrivateRedis(tmp_path / "redis").start()
+    try:
+        yield server
+    finally:
+        server.stop()
+
+
+def render_in_process(scene: dict):
+    """The reference: the same scene rendered in this process (real kernels)."""
+    from service.scene import validate_scene
+    from worker.assets import AssetSource
+    from worker.render import render_frame
+
+    image, _ = render_frame(validate_scene(scene), AssetSource())
+    return image
+
+
+def exr_channels(path: Path) -> dict[str, np.ndarray]:
+    from service.imaging.exr import read_exr
+
+    return read_exr(path)[0]
+
+
+def assert_same_image(farm_exr: Path, image) -> None:
+    """The farm's EXR equals the in-process image (up to float summation order)."""
+    ch = exr_channels(farm_exr)
+    rgba = np.stack([ch["R"], ch["G"], ch["B"], ch["A"]], axis=-1)
+    assert rgba.shape == image.rgba.shape
+    assert float(image.rgba[..., :3].mean()) > 0.01, "the reference image is black: the test would prove nothing"
+    np.testing.assert_allclose(rgba, image.rgba, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(ch["Z"], image.depth, rtol=1e-5, atol=1e-6)

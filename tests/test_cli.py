@@ -1,0 +1,142 @@
+"""The clfarm CLI as a user runs it (subprocesses), against real farms."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import httpx
+import pytest
+
+from farm_fixtures import REPO, assert_same_image, render_in_process, shared_farm, tiny_scene  # noqa: F401
+from service.localfarm import free_port, python_env
+
+TRI_OBJ = "v -0.5 0.2 0.8\nv 0.5 0.2 0.8\nv 0 1.2 0.8\nf 1 2 3\n"
+
+
+def clean_env(**extra) -> dict:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CLFARM_")}
+    return python_env({**{k: v for k, v in env.items() if k != "PYTHONPATH"}, **extra})
+
+
+def clfarm(*args, env=None, timeout=120, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "service.cli", *map(str, args)], env=env or clean_env(),
+                          capture_output=True, text=True, timeout=timeout, cwd=kw.get("cwd", REPO))
+
+
+@pytest.fixture
+def scene_file(tmp_path):
+    scene = tiny_scene(width=32, height=32, spp=8, seed=9)
+    scene["shapes"].append({"type": "mesh", "file": "meshes/tri.obj", "material": "red"})
+    (tmp_path / "meshes").mkdir()
+    (tmp_path / "meshes" / "tri.obj").write_text(TRI_OBJ)
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(scene))
+    return path
+
+
+def reference(scene_path):
+    from service.scene import validate_scene
+    from worker.assets import AssetSource
+    from worker.render import render_frame
+
+    return render_frame(validate_scene(scene_path.read_text()), AssetSource(base_dir=scene_path.parent))[0]
+
+
+def test_render_with_nothing_running_uses_a_temporary_farm(scene_file, tmp_path):
+    out, png = tmp_path / "out.exr", tmp_path / "out.png"
+    r = clfarm("render", scene_file, "-o", out, "--preview", png)
+    assert r.returncode == 0, r.stderr
+    assert "temporary local farm" in r.stderr
+    assert png.read_bytes().startswith(b"\x89PNG")
+    assert_same_image(out, reference(scene_file))
+
+
+def test_render_in_process(scene_file, tmp_path):
+    out = tmp_path / "out.exr"
+    r = clfarm("render", scene_file, "-o", out, "--in-process", "--spp", 8)
+    assert r.returncode == 0, r.stderr
+    assert_same_image(out, reference(scene_file))
+
+
+def test_a_bad_scene_prints_the_field_and_exits_2_without_a_traceback(tmp_path):
+    scene = tiny_scene()
+    scene["shapes"][0]["material"] = {"type": "dielectric", "ior": 0.9}
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(scene))
+    r = clfarm("render", path, "-o", tmp_path / "x.exr")
+    assert r.returncode == 2
+    assert "shapes[0].material.ior: must be > 1" in r.stderr
+    assert "Traceback" not in r.stderr + r.stdout
+    assert not (tmp_path / "x.exr").exists()
+    missing = clfarm("render", tmp_path / "nope.json", "-o", tmp_path / "x.exr")
+    assert missing.returncode == 2 and "Traceback" not in missing.stderr
+
+
+def test_client_commands_against_a_running_farm(shared_farm, scene_file, tmp_path):
+    env = clean_env(CLFARM_URL=shared_farm.url)
+    sub = clfarm("submit", scene_file, "--priority", 70, "--wait", env=env)
+    assert sub.returncode == 0, sub.stderr
+    jid = sub.stdout.strip().splitlines()[0]
+    st = clfarm("status", jid, env=env)
+    assert st.returncode == 0 and "done" in st.stdout and "tiles 4/4" in st.stdout
+    listing = clfarm("status", "--json", env=env)
+    assert jid in [j["id"] for j in json.loads(listing.stdout)["jobs"]]
+    out = tmp_path / "fetched.exr"
+    assert clfarm("fetch", jid, "-o", out, env=env).returncode == 0
+    assert_same_image(out, reference(scene_file))
+    workers = clfarm("workers", "--json", env=env)
+    assert len([w for w in json.loads(workers.stdout) if w["alive"]]) == 2
+    again = clfarm("submit", scene_file, "--client-token", "cli-1", env=env).stdout.strip()
+    assert clfarm("submit", scene_file, "--client-token", "cli-1", env=env).stdout.strip() == again
+    slow = tmp_path / "slow.json"
+    slow.write_text(json.dumps(tiny_scene(width=64, height=64, spp=2048)))
+    sid = clfarm("submit", slow, env=env).stdout.strip()
+    c = clfarm("cancel", sid, env=env)
+    assert c.returncode == 0 and "cancelled" in c.stdout
+    assert clfarm("cancel", sid, env=env).returncode == 2, "a second cancel is a conflict"
+    w = clfarm("watch", sid, env=env)
+    assert w.returncode == 1 and "cancelled" in w.stderr
+    rt = clfarm("retry", sid, env=env)
+    assert rt.returncode == 0 and ("queued" in rt.stdout or "running" in rt.stdout)
+    clfarm("cancel", sid, env=env)
+    assert clfarm("status", "ffffffffffff", env=env).returncode == 2
+
+
+def test_no_farm_configured_is_a_clear_error():
+    r = clfarm("status")
+    assert r.returncode == 3 and "CLFARM_URL" in r.stderr
+
+
+def test_up_runs_the_farm_and_ctrl_c_stops_all_of_it(tmp_path, scene_file):
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "service.cli", "--data", str(tmp_path / "data"), "up", "--workers", "1",
+                             "--port", str(port)], env=clean_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    url = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                if httpx.get(url + "/readyz").status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read() if proc.poll() is not None else ""
+            time.sleep(0.1)
+        r = clfarm("render", scene_file, "-o", tmp_path / "up.exr", env=clean_env(CLFARM_URL=url))
+        assert r.returncode == 0, r.stderr
+        assert "temporary" not in r.stderr, "a configured farm is used, not a temporary one"
+        assert (tmp_path / "data" / "redis" / "appendonly.aof").exists() or (tmp_path / "data" / "redis" / "appendonlydir").exists()
+    finally:
+        proc.send_signal(signal.SIGINT)
+        code = proc.wait(timeout=30)
+    assert code == 0
+    with pytest.raises(httpx.TransportError):
+        httpx.get(url + "/healthz", timeout=2)
+    from service.redis_server import PrivateRedis
+
+    assert not PrivateRedis(tmp_path / "data").answering(), "the private Redis stopped too"

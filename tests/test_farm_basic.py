@@ -1,0 +1,71 @@
+"""A job through the real farm (Redis, uvicorn, worker processes) gives the in-process image."""
+
+from __future__ import annotations
+
+import time
+
+from farm_fixtures import assert_same_image, render_in_process, shared_farm, tiny_scene  # noqa: F401
+
+
+def test_job_through_the_farm_equals_the_in_process_render(shared_farm, tmp_path):
+    scene = tiny_scene(width=48, height=32, spp=8, seed=7)
+    res = shared_farm.client.submit(scene, priority=60)
+    assert res["created"] and res["tiles"] == 6
+    job = shared_farm.wait_job(res["id"])
+    assert job["state"] == "done", job
+    assert job["counts"]["done"] == 6 and all(t["state"] == "done" for t in job["tiles"])
+    assert all(t["worker"] and t["attempts"] == 1 and t["seconds"] > 0 for t in job["tiles"])
+    assert job["running_at"] <= job["assembling_at"] <= job["done_at"]
+    out = tmp_path / "farm.exr"
+    shared_farm.client.fetch_image(res["id"], out)
+    assert_same_image(out, render_in_process(scene))
+
+
+def test_events_preview_and_one_scene_build_per_job_per_worker(shared_farm):
+    scene = tiny_scene(width=64, height=32, spp=256, seed=2)
+    jid = shared_farm.client.submit(scene)["id"]
+    kinds, progress, preview_seen = [], [], False
+    for kind, data in shared_farm.client.events(jid):
+        kinds.append(kind)
+        if kind == "progress":
+            progress.append(data["done"])
+            if data["done"] == 1 and not preview_seen:
+                # The live preview shows the finished tiles while the rest render.
+                png = shared_farm.client.http.get(f"/v1/jobs/{jid}/preview.png")
+                assert png.status_code == 200 and png.content.startswith(b"\x89PNG")
+                preview_seen = True
+    assert kinds[0] == "snapshot" and kinds[-1] == "state"
+    assert "tile" in kinds and preview_seen
+    assert progress == sorted(progress) and progress[-1] == 8
+    job = shared_farm.client.job(jid)
+    assert job["state"] == "done"
+    used = {t["worker"] for t in job["tiles"]}
+    assert len(used) == 2, "two idle workers share one frame"
+    tile = shared_farm.client.http.get(f"/v1/jobs/{jid}/tiles/3.exr")
+    assert tile.status_code == 200 and tile.content[:4] == b"v/1\x01"
+    png = shared_farm.client.http.get(f"/v1/jobs/{jid}/preview.png")
+    assert png.status_code == 200 and png.content.startswith(b"\x89PNG")
+    metrics = shared_farm.client.http.get("/metrics").text
+    assert 'clfarm_jobs{state="done"}' in metrics and "clfarm_workers_alive 2.0" in metrics
+
+
+def test_scene_is_built_once_per_job_per_worker(shared_farm):
+    before = {w["id"]: w["scenes_built"] for w in shared_farm.client.workers()}
+    jid = shared_farm.client.submit(tiny_scene(width=64, height=64, spp=4, seed=3))["id"]
+    job = shared_farm.wait_job(jid)
+    assert job["state"] == "done" and job["counts"]["total"] == 16
+    time.sleep(1.0)  # the next heartbeat carries the count
+    after = {w["id"]: w["scenes_built"] for w in shared_farm.client.workers()}
+    rendered_by = {t["worker"] for t in job["tiles"]}
+    for wid in rendered_by:
+        assert after[wid] - before.get(wid, 0) == 1, "16 tiles, one scene build per worker"
+
+
+def test_higher_priority_jobs_render_first(shared_farm):
+    low = shared_farm.client.submit(tiny_scene(width=64, height=64, spp=64, seed=4), priority=10)["id"]
+    high = shared_farm.client.submit(tiny_scene(spp=64, seed=5), priority=90)["id"]
+    a, b = shared_farm.wait_job(low), shared_farm.wait_job(high)
+    assert a["state"] == b["state"] == "done"
+    assert b["done_at"] < a["done_at"], "the high-priority job jumped the queue"
+    first_high = min(t["started_at"] for t in b["tiles"])
+    assert sum(t["started_at"] > first_high for t in a["tiles"]) >= 8, "low-priority tiles waited for the high job"

@@ -1,0 +1,158 @@
+"""The farm keeps its promises when things break: a worker killed with -9 mid-tile,
+Redis restarted mid-job (AOF on), the API restarted mid-job, SIGTERM, failing tiles.
+Real redis-server, real uvicorn, real worker processes, real kernels."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import pytest
+
+from farm_fixtures import REPO, TESTS, assert_same_image, farm_factory, render_in_process, tiny_scene  # noqa: F401
+
+# Two 16x16 tiles of ~1 s each: long enough to be caught mid-render.
+SLOW = dict(width=32, height=16, tile=16, spp=3072, seed=5)
+FAULTY_ENV = {"PYTHONPATH": f"{TESTS}{os.pathsep}{REPO}"}
+
+
+@pytest.fixture(scope="module")
+def slow_reference():
+    scene = tiny_scene(**SLOW)
+    return scene, render_in_process(scene)
+
+
+def wait_rendering(farm, job_id: str, worker: str | None = None, timeout: float = 60.0) -> dict:
+    """Until some tile of the job is mid-render (a pass done) on ``worker`` (any when None)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for t in farm.client.job(job_id)["tiles"]:
+            if t["state"] == "rendering" and (t["progress"] or 0) > 0 and (worker is None or t["worker"] == worker):
+                return t
+        time.sleep(0.02)
+    raise AssertionError("no tile started rendering")
+
+
+def test_kill_9_of_a_worker_mid_tile_and_the_image_is_still_right(farm_factory, slow_reference, tmp_path):
+    scene, reference = slow_reference
+    farm = farm_factory(workers=1, lease=1.5)
+    victim_id = farm.wait_workers(1)[0]["id"]
+    farm.add_worker()
+    farm.wait_workers(2)
+    jid = farm.client.submit(scene)["id"]
+    tile = wait_rendering(farm, jid, worker=victim_id)
+    os.kill(farm.workers[0].pid, signal.SIGKILL)
+    farm.workers[0].wait()
+    job = farm.wait_job(jid, timeout=60)
+    assert job["state"] == "done", job
+    taken = job["tiles"][tile["index"]]
+    assert taken["worker"] != victim_id and taken["attempts"] == 2
+    assert any("stopped renewing" in line for line in job["log"])
+    farm.client.fetch_image(jid, tmp_path / "out.exr")
+    assert_same_image(tmp_path / "out.exr", reference)
+
+
+def test_redis_restart_mid_job(farm_factory, slow_reference, tmp_path):
+    scene, reference = slow_reference
+    farm = farm_factory(workers=1, lease=3.0)
+    farm.wait_workers(1)
+    jid = farm.client.submit(scene)["id"]
+    wait_rendering(farm, jid)
+    farm.redis.stop()  # SHUTDOWN: the AOF is flushed
+    time.sleep(0.5)
+    farm.redis.start()
+    job = farm.wait_job(jid, timeout=60)
+    assert job["state"] == "done", job
+    farm.client.fetch_image(jid, tmp_path / "out.exr")
+    assert_same_image(tmp_path / "out.exr", reference)
+
+
+def test_api_restart_mid_job(farm_factory, slow_reference, tmp_path):
+    scene, reference = slow_reference
+    farm = farm_factory(workers=1, lease=3.0)
+    farm.wait_workers(1)
+    jid = farm.client.submit(scene)["id"]
+    wait_rendering(farm, jid)
+    farm.stop_api()
+    time.sleep(1.5)  # the worker finishes its tile meanwhile and retries the upload with backoff
+    farm.start_api()
+    job = farm.wait_job(jid, timeout=60)
+    assert job["state"] == "done", job
+    farm.client.fetch_image(jid, tmp_path / "out.exr")
+    assert_same_image(tmp_path / "out.exr", reference)
+
+
+def test_cancel_reaches_a_rendering_worker_within_a_second_and_frees_it(farm_factory):
+    farm = farm_factory(workers=1, lease=2.0)
+    wid = farm.wait_workers(1)[0]["id"]
+    jid = farm.client.submit(tiny_scene(width=64, height=64, spp=4096))["id"]
+    wait_rendering(farm, jid)
+    t0 = time.monotonic()
+    farm.client.cancel(jid)
+    while True:
+        me = [w for w in farm.client.workers() if w["id"] == wid][0]
+        if me["job"] != jid:
+            break
+        assert time.monotonic() - t0 < 3.0, "the worker is still on the cancelled job"
+        time.sleep(0.02)
+    freed = time.monotonic() - t0
+    assert freed < 2.0, f"cancel took {freed:.2f} s to free the worker"
+    job = farm.client.job(jid)
+    assert job["state"] == "cancelled" and job["counts"]["done"] < job["counts"]["total"]
+    nxt = farm.client.submit(tiny_scene(spp=4))["id"]
+    assert farm.wait_job(nxt, timeout=30)["state"] == "done", "the freed worker takes other jobs"
+
+
+def test_sigterm_releases_the_current_tile_and_exits(farm_factory, slow_reference, tmp_path):
+    scene, reference = slow_reference
+    farm = farm_factory(workers=1, lease=30.0)  # a long lease: only the release can hand the tile on quickly
+    first = farm.wait_workers(1)[0]["id"]
+    jid = farm.client.submit(scene)["id"]
+    tile = wait_rendering(farm, jid, worker=first)
+    farm.workers[0].send_signal(signal.SIGTERM)
+    assert farm.workers[0].wait(timeout=10) == 0
+    assert first not in [w["id"] for w in farm.client.workers()], "a stopped worker deregisters"
+    released = farm.client.job(jid)["tiles"][tile["index"]]
+    assert released["state"] == "queued" and released["attempts"] == 0
+    farm.add_worker()
+    job = farm.wait_job(jid, timeout=60)
+    assert job["state"] == "done" and job["tiles"][tile["index"]]["attempts"] == 1
+    farm.client.fetch_image(jid, tmp_path / "out.exr")
+    assert_same_image(tmp_path / "out.exr", reference)
+
+
+def test_failing_tiles_fail_the_job_with_error_and_log_then_retry_completes(farm_factory, tmp_path):
+    farm = farm_factory(workers=0, lease=2.0)
+    farm.add_worker(module="faulty_worker", FAULTY_TILES="all", **FAULTY_ENV)
+    farm.wait_workers(1)
+    scene = tiny_scene(spp=4)
+    jid = farm.client.submit(scene)["id"]
+    job = farm.wait_job(jid, timeout=60)
+    assert job["state"] == "failed"
+    assert "injected fault" in job["error"]
+    assert any("about to fail tile" in line for line in job["log"]), job["log"]
+    assert any(t["state"] == "failed" or t["error"] for t in job["tiles"])
+    # A healthy worker joins; retry renders the unfinished tiles.
+    os.kill(farm.workers[0].pid, signal.SIGTERM)
+    farm.workers[0].wait(timeout=10)
+    farm.add_worker()
+    assert farm.client.retry(jid)["state"] == "queued"
+    job = farm.wait_job(jid, timeout=60)
+    assert job["state"] == "done" and job["error"] is None
+    farm.client.fetch_image(jid, tmp_path / "out.exr")
+    assert_same_image(tmp_path / "out.exr", render_in_process(scene))
+
+
+def test_a_worker_failing_three_tiles_is_blocklisted_and_the_job_still_completes(farm_factory):
+    farm = farm_factory(workers=0, lease=2.0)
+    farm.add_worker(module="faulty_worker", FAULTY_TILES="all", CLFARM_WORKER_ID="faulty", **FAULTY_ENV)
+    farm.wait_workers(1)
+    farm.add_worker(CLFARM_WORKER_ID="healthy")
+    farm.wait_workers(2)
+    jid = farm.client.submit(tiny_scene(width=64, height=64, spp=64))["id"]
+    job = farm.wait_job(jid, timeout=90)
+    assert job["state"] == "done", job
+    assert job["blocklist"] == ["faulty"]
+    assert all(t["worker"] == "healthy" for t in job["tiles"])
+    assert sum(t["attempts"] for t in job["tiles"]) == 16 + 3, "three failed starts, then one good one per tile"

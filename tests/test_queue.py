@@ -1,0 +1,202 @@
+"""The Redis protocol against a real redis-server: priorities, leases, fencing, retries, finalize."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from farm_fixtures import redis_server  # noqa: F401
+from service.protocol.queue import Queue, connect
+
+FIELDS = {"name": "t", "scene_sha256": "x", "width": 32, "height": 32, "spp": 1, "tile_size": 16}
+
+
+@pytest.fixture
+def queue(redis_server):
+    q = Queue(connect(redis_server.url), lease_seconds=0.3, max_attempts=3, blocklist_failures=3)
+    yield q
+    q.r.close()
+
+
+def alive(q: Queue, *workers: str) -> None:
+    for w in workers:
+        q.heartbeat(w, {"host": "test"})
+
+
+def test_priorities_are_served_highest_first_then_in_submission_order(queue):
+    queue.submit("low000", priority=10, tiles=2, fields=FIELDS)
+    queue.submit("high00", priority=90, tiles=2, fields=FIELDS)
+    queue.submit("mid000", priority=50, tiles=1, fields=FIELDS)
+    queue.submit("high01", priority=90, tiles=1, fields=FIELDS)
+    order = []
+    while True:
+        task, _ = queue.claim("w1")
+        if task is None:
+            break
+        order.append((task.job, task.tile))
+    assert order == [("high00", 0), ("high00", 1), ("high01", 0), ("mid000", 0), ("low000", 0), ("low000", 1)]
+    assert queue.get_job("high00").state == "running"
+
+
+def test_a_silent_workers_task_is_taken_over_and_its_late_result_fenced(queue):
+    queue.submit("job000", priority=50, tiles=1, fields=FIELDS)
+    old, _ = queue.claim("w-old")
+    assert queue.renew("w-old", old) == "ok"
+    assert queue.claim("w-new")[0] is None, "a renewed lease must not be taken over"
+    time.sleep(0.4)  # w-old stops renewing: the lease (0.3 s) lapses
+    new, _ = queue.claim("w-new")
+    assert (new.job, new.tile, new.entry_id) == (old.job, old.tile, old.entry_id)
+    assert new.fence == old.fence + 1 and new.attempt == 2
+    assert queue.renew("w-old", old) == "lost"
+    assert queue.complete("job000", 0, old.fence, "w-old", 1.0)[0] == "stale"
+    assert queue.fail("w-old", old, "late", []) == "stale"
+    assert queue.release("w-old", old) == "stale"
+    assert queue.complete("job000", 0, new.fence, "w-new", 1.0)[0] == "finalize"
+    assert queue.complete("job000", 0, new.fence, "w-new", 1.0)[0] == "duplicate"
+    job = queue.get_job("job000")
+    assert job.state == "assembling" and job.tiles[0].worker == "w-new" and job.tiles[0].attempts == 2
+    assert any("stopped renewing" in line for line in job.log)
+    assert queue.stats()["queue_depth"] == 0
+
+
+def test_exactly_one_finalize_under_concurrent_completions(queue):
+    n = 24
+    queue.submit("race00", priority=50, tiles=n, fields=FIELDS)
+    tasks = [queue.claim(f"w{i % 3}")[0] for i in range(n)]
+    outcomes: list[str] = []
+    lock = threading.Lock()
+
+    def complete(t):
+        # Every tile completes twice, as at-least-once delivery allows.
+        for _ in range(2):
+            status = queue.complete(t.job, t.tile, t.fence, "w", 0.1)[0]
+            with lock:
+                outcomes.append(status)
+
+    threads = [threading.Thread(target=complete, args=(t,)) for t in tasks]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert outcomes.count("finalize") == 1
+    assert outcomes.count("duplicate") == n
+    assert queue.recover_assembly() == [], "the finalize guard is held"
+    assert queue.finish_assembly("race00", 1.0) and not queue.finish_assembly("race00", 1.0)
+    assert queue.get_job("race00").state == "done"
+
+
+def test_failed_tiles_retry_then_fail_the_job_with_error_and_log(queue):
+    alive(queue, "w1", "w2", "w3")
+    queue.submit("fail00", priority=50, tiles=2, fields=FIELDS)
+    results = []
+    for w in ("w1", "w2", "w3"):
+        task, _ = queue.claim(w)
+        assert task.tile == (0 if w == "w1" else task.tile)
+        results.append(queue.fail(w, task, f"boom on {w}", [f"{w} log line"]))
+        if task.tile == 1:  # keep tile 1 out of the way: complete it
+            pass
+    job = queue.get_job("fail00")
+    assert results[-1] == "failed" or job.state == "running"
+    # Drive tile 0 to its attempt limit.
+    while job.state == "running":
+        task, _ = queue.claim("w3")
+        queue.fail("w3", task, "boom again", ["last words"])
+        job = queue.get_job("fail00")
+    assert job.state == "failed"
+    assert "failed after 3 attempts" in job.error and "boom" in job.error
+    assert any("last words" in line for line in job.log)
+    failed = [t for t in job.tiles if t.state == "failed"]
+    assert len(failed) == 1 and failed[0].attempts == 3
+    assert queue.claim("w1")[0] is None, "a failed job hands out no more tiles"
+
+
+def test_a_worker_failing_three_tiles_is_blocklisted_for_the_job(queue):
+    alive(queue, "bad", "good")
+    queue.submit("block0", priority=50, tiles=4, fields=FIELDS)
+    for _ in range(3):
+        task, _ = queue.claim("bad")
+        assert queue.fail("bad", task, "driver crash", []) == "requeued"
+    job = queue.get_job("block0")
+    assert job.blocklist == ["bad"] and job.state == "running"
+    assert queue.claim("bad")[0] is None, "a blocklisted worker gets no tile of the job"
+    done = 0
+    while True:
+        task, _ = queue.claim("good")
+        if task is None:
+            break
+        done += 1
+        queue.complete(task.job, task.tile, task.fence, "good", 0.1)
+    assert done == 4 and queue.get_job("block0").state == "assembling"
+
+
+def test_every_live_worker_blocklisted_fails_the_job(queue):
+    alive(queue, "only")
+    queue.submit("block1", priority=50, tiles=4, fields=FIELDS)
+    statuses = [queue.fail("only", queue.claim("only")[0], "crash", []) for _ in range(3)]
+    assert statuses == ["requeued", "requeued", "failed"]
+    job = queue.get_job("block1")
+    assert job.state == "failed" and "blocklisted" in job.error
+
+
+def test_cancel_stops_renewals_and_drops_queued_tasks_then_retry_requeues(queue):
+    queue.submit("canc00", priority=50, tiles=3, fields=FIELDS)
+    task, _ = queue.claim("w1")
+    assert queue.cancel("canc00") == "ok"
+    assert queue.cancel("canc00") == "cancelled"
+    assert queue.renew("w1", task) == "cancelled"
+    assert queue.release("w1", task) == "dropped"
+    assert queue.claim("w2")[0] is None, "tasks of a cancelled job are dropped at claim"
+    job = queue.get_job("canc00")
+    assert job.state == "cancelled" and job.counts.cancelled == 3
+    assert queue.retry("canc00") == ("ok", 3)
+    claimed = [queue.claim("w2")[0] for _ in range(4)]
+    assert [t.tile for t in claimed if t] == [0, 1, 2], "retry enqueues each unfinished tile once"
+    assert queue.retry("canc00")[0] == "running"
+
+
+def test_release_requeues_without_counting_an_attempt(queue):
+    queue.submit("rel000", priority=50, tiles=1, fields=FIELDS)
+    task, _ = queue.claim("w1")
+    assert queue.release("w1", task) == "requeued"
+    again, _ = queue.claim("w2")
+    assert again.tile == 0 and again.attempt == 1 and again.ticket == task.ticket + 1
+
+
+def test_client_token_returns_the_first_job(queue):
+    assert queue.submit("tok000", priority=50, tiles=1, fields=FIELDS, client_token="abc") == ("tok000", True)
+    assert queue.submit("tok001", priority=50, tiles=1, fields=FIELDS, client_token="abc") == ("tok000", False)
+    assert queue.get_job("tok001") is None
+    assert queue.delete("tok000") == "ok"
+    assert queue.submit("tok002", priority=50, tiles=1, fields=FIELDS, client_token="abc") == ("tok002", True)
+
+
+def test_state_survives_a_redis_restart_with_aof(redis_server):
+    q = Queue(connect(redis_server.url), lease_seconds=30)
+    q.submit("aof000", priority=50, tiles=2, fields=FIELDS)
+    task, _ = q.claim("w1")
+    redis_server.stop()
+    redis_server.start()
+    q2 = Queue(connect(redis_server.url), lease_seconds=30)
+    assert q2.renew("w1", task) == "ok", "the claim (PEL entry and fence) survived"
+    assert q2.complete("aof000", task.tile, task.fence, "w1", 0.1)[0] == "ok"
+    other, _ = q2.claim("w2")
+    assert other is not None and other.tile != task.tile
+    assert q2.get_job("aof000").counts.done == 1
+
+
+def test_an_assembly_whose_api_died_is_handed_to_exactly_one_api_again(queue):
+    queue.submit("asm000", priority=50, tiles=1, fields=FIELDS)
+    task, _ = queue.claim("w1")
+    assert queue.complete("asm000", 0, task.fence, "w1", 0.1)[0] == "finalize"
+    assert queue.recover_assembly() == [], "the first assembler still holds the guard"
+    time.sleep(0.35)  # that API died: its guard (one lease) lapses
+    assert queue.recover_assembly() == ["asm000"]
+    assert queue.recover_assembly() == [], "handed to one API only"
+    assert queue.reopen_tiles("asm000", [0]), "a tile file found missing goes back to the queue"
+    again, _ = queue.claim("w2")
+    assert again.tile == 0 and queue.get_job("asm000").state == "running"
+    assert queue.complete("asm000", 0, again.fence, "w2", 0.1)[0] == "finalize"
+    assert queue.finish_assembly("asm000", 2.0)
+    assert queue.get_job("asm000").state == "done" and queue.recover_assembly() == []

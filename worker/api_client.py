@@ -1,0 +1,103 @@
+"""The worker's HTTP client of the API: scenes, assets (cached on disk), tile uploads.
+
+The worker reaches storage only through here. Every call retries with
+exponential backoff while the API is unreachable or answers 5xx (an API
+restart, a Redis outage behind it), until ``keep_trying()`` says stop (the
+lease was lost, the job cancelled, the worker is shutting down).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import secrets
+import time
+from pathlib import Path
+from typing import Callable
+
+import httpx
+
+log = logging.getLogger("clfarm.worker.api")
+
+
+class ApiRefused(RuntimeError):
+    """The API answered with a 4xx: retrying will not help."""
+
+    def __init__(self, status: int, detail: str):
+        self.status = status
+        super().__init__(f"HTTP {status}: {detail}")
+
+
+class GaveUp(RuntimeError):
+    """keep_trying() returned False before the API answered."""
+
+
+def _detail(resp: httpx.Response) -> str:
+    try:
+        return str(resp.json().get("detail", resp.text))
+    except ValueError:
+        return resp.text[:500]
+
+
+class ApiClient:
+    def __init__(self, base_url: str, token: str | None, asset_cache: Path, backoff_max: float = 5.0, timeout: float = 60.0):
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        self.http = httpx.Client(base_url=base_url.rstrip("/"), headers=headers, timeout=timeout)
+        self.asset_cache = Path(asset_cache)
+        self.backoff_max = backoff_max
+
+    def close(self) -> None:
+        self.http.close()
+
+    def _call(self, method: str, url: str, keep_trying: Callable[[], bool] = lambda: True, **kw) -> httpx.Response:
+        delay = 0.1
+        while True:
+            try:
+                resp = self.http.request(method, url, **kw)
+                if resp.status_code < 500:
+                    if resp.status_code >= 400:
+                        raise ApiRefused(resp.status_code, _detail(resp))
+                    return resp
+                reason = f"HTTP {resp.status_code}: {_detail(resp)}"
+            except httpx.TransportError as e:
+                reason = f"{type(e).__name__}: {e}"
+            if not keep_trying():
+                raise GaveUp(reason)
+            log.warning("API %s %s failed (%s); retrying in %.1f s", method, url, reason, delay)
+            time.sleep(delay)
+            delay = min(delay * 2, self.backoff_max)
+
+    def wait_ready(self, keep_trying: Callable[[], bool]) -> None:
+        self._call("GET", "/readyz", keep_trying)
+
+    def scene_json(self, job_id: str, keep_trying: Callable[[], bool]) -> bytes:
+        return self._call("GET", f"/v1/jobs/{job_id}/scene", keep_trying).content
+
+    def asset(self, sha256: str, keep_trying: Callable[[], bool] = lambda: True) -> bytes:
+        """An asset's bytes, from the disk cache or the API (then cached atomically)."""
+        path = self.asset_cache / sha256[:2] / sha256
+        try:
+            data = path.read_bytes()
+            if hashlib.sha256(data).hexdigest() == sha256:
+                return data
+        except OSError:
+            pass
+        data = self._call("GET", f"/v1/assets/{sha256}", keep_trying).content
+        if hashlib.sha256(data).hexdigest() == sha256:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_name(f".{sha256}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+            tmp.write_bytes(data)
+            os.replace(tmp, path)
+        return data
+
+    def upload_tile(self, job_id: str, tile: int, fence: int, worker: str, exr: bytes, keep_trying: Callable[[], bool]) -> dict:
+        resp = self._call(
+            "PUT",
+            f"/v1/jobs/{job_id}/tiles/{tile}.exr",
+            keep_trying,
+            params={"fence": fence, "worker": worker},
+            content=exr,
+            headers={"content-type": "image/x-exr"},
+        )
+        return resp.json()
