@@ -1,0 +1,243 @@
+"""Ray-throughput benchmark of the intersection core, against Embree when available.
+
+    python -m bench.rays                      # ~1M triangles, 1M rays per kind
+    python -m bench.rays --triangles 100000 --rays 200000
+    python -m bench.rays --wg-method cbs      # PoCL work-group method (separate kernel cache)
+
+Prints the OpenCL platform that ran, the BVH build time of the generated mesh
+(bench/meshes.py, fixed seed), then closest-hit Mrays/s for coherent primary
+rays (pinhole camera, rays in tile order) and incoherent rays (random points
+on the surface, uniformly random directions), and any-hit Mrays/s for shadow
+rays towards an area light; with `embreex` importable the same rays through
+Embree (rtcIntersect1/rtcOccluded1 per ray, one thread) in the same run, its
+commit time, the agreement of the hits, and the ratios ours / Embree, per
+wall-clock second and per CPU second (time.process_time: the whole process,
+PoCL's threads included).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+
+TILE = 16
+
+
+def _normalize(v):
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def primary_rays(bounds: np.ndarray, width: int, height: int):
+    """A pinhole camera looking across the scene from above one corner; rays in TILE x TILE tile order."""
+    lo, hi = bounds
+    center = (lo + hi) / 2
+    ext = float(np.linalg.norm(hi - lo))
+    eye = center + np.array([-0.55, -0.75, 0.45]) * ext
+    fwd = _normalize(center + np.array([0.0, 0.0, -0.05]) * ext - eye)
+    right = _normalize(np.cross(fwd, [0.0, 0.0, 1.0]))
+    up = np.cross(right, fwd)
+    tan = np.tan(np.radians(40.0) / 2)
+    aspect = width / height
+    ty, tx = np.divmod(np.arange(((height + TILE - 1) // TILE) * ((width + TILE - 1) // TILE)), (width + TILE - 1) // TILE)
+    ly, lx = np.divmod(np.arange(TILE * TILE), TILE)
+    px = (tx[:, None] * TILE + lx[None, :]).ravel()
+    py = (ty[:, None] * TILE + ly[None, :]).ravel()
+    keep = (px < width) & (py < height)
+    px, py = px[keep], py[keep]
+    sx = ((px + 0.5) / width * 2 - 1) * tan * aspect
+    sy = (1 - (py + 0.5) / height * 2) * tan
+    d = fwd[None, :] + sx[:, None] * right[None, :] + sy[:, None] * up[None, :]
+    o = np.broadcast_to(eye, d.shape)
+    return o.astype(np.float32), _normalize(d).astype(np.float32)
+
+
+def surface_points(tris: np.ndarray, n: int, rng: np.random.Generator):
+    """Area-weighted random points on the mesh and their geometric normals."""
+    t64 = tris.astype(np.float64)
+    ng = np.cross(t64[:, 1] - t64[:, 0], t64[:, 2] - t64[:, 0])
+    area = np.linalg.norm(ng, axis=1)
+    idx = rng.choice(len(tris), size=n, p=area / area.sum())
+    r1, r2 = rng.random(n), rng.random(n)
+    s = np.sqrt(r1)
+    b1, b2 = s * (1 - r2), s * r2
+    t = t64[idx]
+    p = t[:, 0] + b1[:, None] * (t[:, 1] - t[:, 0]) + b2[:, None] * (t[:, 2] - t[:, 0])
+    return p, ng[idx] / area[idx, None]
+
+
+def incoherent_rays(tris, bounds, n, rng):
+    """Origins on the surface (offset off it along the normal), uniformly random directions."""
+    p, nrm = surface_points(tris, n, rng)
+    d = _normalize(rng.normal(size=(n, 3)))
+    side = np.sign(np.sum(d * nrm, axis=1, keepdims=True))
+    eps = 1e-5 * float(np.linalg.norm(bounds[1] - bounds[0]))
+    o = p + nrm * side * eps
+    return o.astype(np.float32), d.astype(np.float32)
+
+
+def shadow_rays(tris, bounds, n, rng):
+    """From surface points to random points of a square area light above the scene: d = light - o, tmax < 1."""
+    p, nrm = surface_points(tris, n, rng)
+    lo, hi = bounds
+    ext = hi - lo
+    light = np.stack([
+        lo[0] + ext[0] * (0.3 + 0.4 * rng.random(n)),
+        lo[1] + ext[1] * (0.3 + 0.4 * rng.random(n)),
+        np.full(n, hi[2] + 0.5 * ext[2]),
+    ], 1)
+    eps = 1e-5 * float(np.linalg.norm(ext))
+    o = p + nrm * np.sign(np.sum((light - p) * nrm, axis=1, keepdims=True)) * eps
+    return o.astype(np.float32), (light - o).astype(np.float32)
+
+
+class Timer:
+    def __enter__(self):
+        self.w, self.c = time.perf_counter(), time.process_time()
+        return self
+
+    def __exit__(self, *exc):
+        self.wall = time.perf_counter() - self.w
+        self.cpu = time.process_time() - self.c
+
+
+def run_ours(q, rays, kind, repeats):
+    import pyopencl as cl
+
+    n = rays[0]
+    fn = q.closest_buffers if kind == "closest" else q.occluded_buffers
+    out = fn(rays)  # warm-up: compiles the work-group function for this local size
+    q.device.queue.finish()
+    best = None
+    for _ in range(repeats):
+        with Timer() as tm:
+            fn(rays, out)
+            q.device.queue.finish()
+        if best is None or tm.wall < best.wall:
+            best = tm
+    if kind == "closest":
+        res = np.empty((n, 4), np.float32)
+        cl.enqueue_copy(q.device.queue, res, out)
+        result = res[:, 3].view(np.int32).copy(), res[:, 0].copy()
+    else:
+        res = np.empty(n, np.int32)
+        cl.enqueue_copy(q.device.queue, res, out)
+        result = res.astype(bool), None
+    return best, result
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m bench.rays", description=__doc__.split("\n")[0])
+    ap.add_argument("--triangles", type=int, default=1_000_000, help="mesh size (about)")
+    ap.add_argument("--rays", type=int, default=1_000_000, help="rays per kind")
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--repeats", type=int, default=3, help="timed launches of our kernels (best is kept)")
+    ap.add_argument("--wg-method", default=os.environ.get("POCL_WORK_GROUP_METHOD", ""),
+                    help="POCL_WORK_GROUP_METHOD (e.g. cbs, loopvec); empty: PoCL's default")
+    ap.add_argument("--packet-width", type=int, default=None, help="leaf packet width (4 or 8)")
+    ap.add_argument("--max-leaf", type=int, default=None, help="primitives per BVH leaf at most")
+    ap.add_argument("--options", default="", help="extra OpenCL build options")
+    ap.add_argument("--no-embree", action="store_true")
+    args = ap.parse_args(argv)
+
+    if args.wg_method:
+        os.environ["POCL_WORK_GROUP_METHOD"] = args.wg_method
+        # PoCL's kernel cache is not keyed by the work-group method: keep one cache per method.
+        from service.settings import get_settings
+
+        os.environ["POCL_CACHE_DIR"] = str(get_settings().pocl_cache_dir) + f"-{args.wg_method}"
+
+    from bench.meshes import terrain_with_rocks
+    from worker.bvh import build as bvh_build
+    from worker.device import default_device
+    from worker.geometry import GeometryBuffers, RayQueries
+
+    dev = default_device()
+    print(f"device   : {dev.description()}")
+    print(f"wg method: {os.environ.get('POCL_WORK_GROUP_METHOD', '(PoCL default)')}, local size {dev.local_size}")
+
+    t0 = time.perf_counter()
+    tris = terrain_with_rocks(args.triangles, seed=args.seed)
+    print(f"mesh     : {len(tris):,} triangles (terrain_with_rocks, seed {args.seed}), generated in {time.perf_counter() - t0:.2f} s")
+    opts = {}
+    if args.packet_width:
+        opts["packet_width"] = args.packet_width
+    if args.max_leaf:
+        opts["max_leaf"] = args.max_leaf
+    geo = GeometryBuffers.build(tris, np.zeros((0, 4), np.float32), **opts)
+    st = geo.bvh.stats
+    print(f"BVH build: {geo.build_seconds:.3f} s  ({st['wide_nodes']:,} 8-wide nodes, {st['packets']:,} packets of "
+          f"{st['packet_width']}, lane fill {st['filled_lanes'] / (st['packets'] * st['packet_width']):.0%}, "
+          f"wide depth {st['max_wide_depth']}, {geo.bvh.nodes.nbytes / 2**20 + geo.bvh.prims.nbytes / 2**20:.0f} MiB)")
+    with Timer() as tc:
+        q = RayQueries(dev, geo, tuple(args.options.split()))
+    print(f"upload + program: {tc.wall:.2f} s")
+
+    rng = np.random.default_rng(args.seed + 1)
+    side = int(round(np.sqrt(args.rays)))
+    sets = {
+        "primary (coherent)": ("closest", *primary_rays(geo.bounds, side, side), 3.0e38),
+        "incoherent": ("closest", *incoherent_rays(tris, geo.bounds, args.rays, rng), 3.0e38),
+        "shadow (any hit)": ("occluded", *shadow_rays(tris, geo.bounds, args.rays, rng), 0.999),
+    }
+
+    embree = None
+    if not args.no_embree:
+        try:
+            from embreex import mesh_construction, rtcore_scene
+        except ImportError:
+            print("embree   : embreex not importable (pip install embreex) - Embree columns skipped")
+        else:
+            with Timer() as te:
+                scene = rtcore_scene.EmbreeScene()
+                mesh_construction.TriangleMesh(scene, tris)
+            with Timer() as tcm:  # embreex commits the scene on the first query
+                scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32))
+            embree = scene
+            print(f"embree   : mesh copy-in {te.wall:.2f} s, commit {tcm.wall:.3f} s (wall; {tcm.cpu:.3f} CPU-s)")
+
+    rows = []
+    for name, (kind, o, d, tmax) in sets.items():
+        n = len(o)
+        rays = q.upload_rays(o, d, tmax)
+        tm, (res, tval) = run_ours(q, rays, kind, args.repeats)
+        row = {"name": name, "n": n, "ours": tm, "hits": float(np.mean(res >= 0) if kind == "closest" else np.mean(res))}
+        if embree is not None:
+            with Timer() as te:
+                if kind == "closest":
+                    eres = embree.run(o, d)
+                else:
+                    eres = embree.run(o, d, dists=np.full(n, tmax, np.float32), query="OCCLUDED")
+            row["embree"] = te
+            if kind == "closest":
+                mine = np.where(res == np.iinfo(np.int32).min, -1, res)
+                row["agree"] = float(np.mean(mine == eres))
+            else:
+                row["agree"] = float(np.mean(res == (np.asarray(eres) >= 0)))
+        rows.append(row)
+
+    print()
+    hdr = f"{'rays':<20}{'count':>10}{'hit %':>7}{'ours Mr/s':>11}{'/CPU-s':>8}"
+    if embree is not None:
+        hdr += f"{'Embree Mr/s':>13}{'/CPU-s':>8}{'ratio':>7}{'ratio/CPU':>10}{'agree %':>9}"
+    print(hdr)
+    print("-" * len(hdr))
+    for r in rows:
+        n = r["n"]
+        ow, oc = n / r["ours"].wall / 1e6, n / r["ours"].cpu / 1e6
+        line = f"{r['name']:<20}{n:>10,}{100 * r['hits']:>7.1f}{ow:>11.3f}{oc:>8.3f}"
+        if embree is not None:
+            ew, ec = n / r["embree"].wall / 1e6, n / r["embree"].cpu / 1e6
+            line += f"{ew:>13.3f}{ec:>8.3f}{ow / ew:>7.2f}{oc / ec:>10.2f}{100 * r['agree']:>9.2f}"
+        print(line)
+    print()
+    print("Mr/s: million rays per wall-clock second; /CPU-s: per CPU second of the whole process "
+          f"({dev.compute_units} PoCL threads; Embree runs one thread). ratio = ours / Embree.")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

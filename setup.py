@@ -1,0 +1,13 @@
+"""Compiled helpers of clfarm (everything else is configured in pyproject.toml)."""
+
+from setuptools import Extension, setup
+
+setup(
+    ext_modules=[
+        Extension(
+            "worker.bvh._build",
+            sources=["worker/bvh/_build.c"],
+            extra_compile_args=["-O3", "-std=c99", "-fno-math-errno"],
+        )
+    ]
+)

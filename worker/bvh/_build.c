@@ -1,0 +1,618 @@
+/*
+ * clfarm BVH builder: binned-SAH BVH2 over primitive boxes, collapsed to an
+ * 8-wide BVH and flattened into the two float32 buffers the device traverses
+ * (kernels/geometry/bvh_layout.cl documents the layout; keep both in sync).
+ *
+ *   build(triangles, spheres, packet_width, max_leaf, bins, max_depth)
+ *     triangles: buffer of float32, n*9 values (v0 v1 v2 per triangle)
+ *     spheres:   buffer of float32, m*4 values (cx cy cz r per sphere)
+ *   returns a dict: nodes (bytearray, float32), prims (bytearray, float32),
+ *     root (int), and statistics.
+ *
+ * Single-threaded, O(n log n), no numpy dependency (buffer protocol only).
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* ---- device layout constants (mirror of bvh_layout.cl) ---------------------- */
+#define WIDE 8                    /* children per wide node */
+#define NODE_FLOATS 64            /* 6 x 8 bounds, 8 child refs, 8 pad: 256 bytes */
+#define CHILD_OFFSET 48
+#define EMPTY_REF ((int32_t)INT32_MIN)
+#define TRI_ROWS 10               /* v0xyz e1xyz e2xyz id */
+#define SPH_ROWS 6                /* cxyz r tolbase id */
+#define LEAF_OFFSET_BITS 27
+#define LEAF_OFFSET_MAX ((1u << LEAF_OFFSET_BITS) - 2u)  /* all ones is reserved (EMPTY) */
+#define MAX_BINS 32
+
+typedef struct {
+    float lo[3], hi[3];
+} Box;
+
+typedef struct {  /* a primitive reference, partitioned in place during the build */
+    float lo[3], hi[3];
+    int32_t prim;
+} Ref;
+
+typedef struct {
+    Box box;
+    int32_t left, right;  /* BVH2 children; -1 for leaves */
+    int32_t start, count; /* the subtree's range in refs (every subtree is contiguous) */
+} Node2;
+
+#define IS_LEAF2(n) ((n)->left < 0)
+
+typedef struct {
+    Ref *refs;
+    Node2 *nodes;
+    int64_t nnodes, cap;
+    int width;      /* packet width W */
+    int max_leaf;   /* primitives per leaf at most */
+    int bins;
+    int max_depth;  /* BVH2 depth cap */
+    double packet_cost; /* SAH cost of one leaf packet relative to one node test */
+    int depth_seen;
+    int64_t forced_median;
+} Builder;
+
+static inline void box_empty(Box *b) {
+    for (int a = 0; a < 3; a++) { b->lo[a] = INFINITY; b->hi[a] = -INFINITY; }
+}
+static inline void box_grow_ref(Box *b, const Ref *r) {
+    for (int a = 0; a < 3; a++) {
+        if (r->lo[a] < b->lo[a]) b->lo[a] = r->lo[a];
+        if (r->hi[a] > b->hi[a]) b->hi[a] = r->hi[a];
+    }
+}
+static inline void box_grow(Box *b, const Box *c) {
+    for (int a = 0; a < 3; a++) {
+        if (c->lo[a] < b->lo[a]) b->lo[a] = c->lo[a];
+        if (c->hi[a] > b->hi[a]) b->hi[a] = c->hi[a];
+    }
+}
+static inline double box_area(const Box *b) {
+    double dx = (double)b->hi[0] - b->lo[0], dy = (double)b->hi[1] - b->lo[1], dz = (double)b->hi[2] - b->lo[2];
+    if (dx < 0 || dy < 0 || dz < 0) return 0.0;
+    return dx * dy + dy * dz + dz * dx;
+}
+
+static inline double leaf_cost(const Builder *B, int64_t n) {
+    /* SAH cost of the packets of an n-primitive leaf (a packet ~ one wide-node box test) */
+    return B->packet_cost * (double)((n + B->width - 1) / B->width);
+}
+
+static int ceil_log2(int64_t x) {
+    int k = 0;
+    while (((int64_t)1 << k) < x) k++;
+    return k;
+}
+
+static int64_t new_node(Builder *B) {
+    if (B->nnodes == B->cap) {
+        int64_t cap = B->cap ? B->cap * 2 : 1024;
+        Node2 *p = (Node2 *)realloc(B->nodes, (size_t)cap * sizeof(Node2));
+        if (!p) return -1;
+        B->nodes = p;
+        B->cap = cap;
+    }
+    return B->nnodes++;
+}
+
+/* Object-median split along axis: quickselect on centroid (lo+hi). */
+static void select_median(Ref *r, int64_t n, int64_t k, int axis) {
+    int64_t lo = 0, hi = n - 1;
+    while (lo < hi) {
+        Ref *pv = &r[(lo + hi) / 2];
+        float pivot = pv->lo[axis] + pv->hi[axis];
+        int64_t i = lo, j = hi;
+        while (i <= j) {
+            while (r[i].lo[axis] + r[i].hi[axis] < pivot) i++;
+            while (r[j].lo[axis] + r[j].hi[axis] > pivot) j--;
+            if (i <= j) { Ref t = r[i]; r[i] = r[j]; r[j] = t; i++; j--; }
+        }
+        if (k <= j) hi = j;
+        else if (k >= i) lo = i;
+        else break;
+    }
+}
+
+typedef struct { int64_t node, start, end; int depth; } Task;
+
+/* Build the BVH2 over B->refs[0..n). Returns 0 or -1 (out of memory). */
+static int build_bvh2(Builder *B, int64_t n) {
+    Task *stack = (Task *)malloc(sizeof(Task) * 256);
+    if (!stack) return -1;
+    int sp = 0;
+    int64_t root = new_node(B);
+    if (root < 0) { free(stack); return -1; }
+    stack[sp++] = (Task){root, 0, n, 0};
+    Box bin_box[3][MAX_BINS];
+    int64_t bin_cnt[3][MAX_BINS];
+    double right_area[MAX_BINS];
+    int64_t right_cnt[MAX_BINS];
+    const int nb = B->bins;
+
+    while (sp > 0) {
+        Task t = stack[--sp];
+        int64_t cnt = t.end - t.start;
+        Ref *refs = B->refs + t.start;
+        Box bb, cb;
+        box_empty(&bb);
+        box_empty(&cb);
+        for (int64_t i = 0; i < cnt; i++) {
+            box_grow_ref(&bb, &refs[i]);
+            for (int a = 0; a < 3; a++) {
+                float c = refs[i].lo[a] + refs[i].hi[a];
+                if (c < cb.lo[a]) cb.lo[a] = c;
+                if (c > cb.hi[a]) cb.hi[a] = c;
+            }
+        }
+        Node2 *node = &B->nodes[t.node];
+        node->box = bb;
+        if (t.depth > B->depth_seen) B->depth_seen = t.depth;
+
+        int make_leaf = 0;
+        int64_t mid = -1;
+        if (cnt <= 1) make_leaf = 1;
+        else {
+            /* depth budget: a balanced (median) split from here must still fit */
+            int need = ceil_log2((cnt + B->max_leaf - 1) / B->max_leaf);
+            int forced = (t.depth + need >= B->max_depth);
+            if (forced && cnt <= B->max_leaf) make_leaf = 1;
+            double leafc = leaf_cost(B, cnt);
+            double best = INFINITY;
+            int best_axis = -1, best_split = -1;
+            double k[3];
+            if (!forced && !make_leaf) {
+                for (int a = 0; a < 3; a++) {
+                    double ext = (double)cb.hi[a] - cb.lo[a];
+                    k[a] = ext > 0 ? (double)nb * (1.0 - 1e-6) / ext : 0.0;
+                    for (int b = 0; b < nb; b++) { box_empty(&bin_box[a][b]); bin_cnt[a][b] = 0; }
+                }
+                for (int64_t i = 0; i < cnt; i++) {
+                    const Ref *r = &refs[i];
+                    for (int a = 0; a < 3; a++) {
+                        int b = (int)(((double)(r->lo[a] + r->hi[a]) - cb.lo[a]) * k[a]);
+                        if (b < 0) b = 0;
+                        if (b >= nb) b = nb - 1;
+                        bin_cnt[a][b]++;
+                        box_grow_ref(&bin_box[a][b], r);
+                    }
+                }
+                for (int a = 0; a < 3; a++) {
+                    if (k[a] == 0.0) continue;
+                    Box acc;
+                    box_empty(&acc);
+                    int64_t c = 0;
+                    for (int b = nb - 1; b > 0; b--) {
+                        box_grow(&acc, &bin_box[a][b]);
+                        c += bin_cnt[a][b];
+                        right_area[b] = box_area(&acc);
+                        right_cnt[b] = c;
+                    }
+                    box_empty(&acc);
+                    c = 0;
+                    for (int b = 1; b < nb; b++) {
+                        box_grow(&acc, &bin_box[a][b - 1]);
+                        c += bin_cnt[a][b - 1];
+                        if (c == 0 || right_cnt[b] == 0) continue;
+                        double cost = box_area(&acc) * leaf_cost(B, c) + right_area[b] * leaf_cost(B, right_cnt[b]);
+                        if (cost < best) { best = cost; best_axis = a; best_split = b; }
+                    }
+                }
+                double area = box_area(&bb);
+                double split_cost = area > 0 ? 1.0 + best / area : INFINITY;
+                if (best_axis < 0) {
+                    /* all centroids in one bin (or coincide): split by count if too big */
+                    if (cnt <= B->max_leaf) make_leaf = 1;
+                    else forced = 1;
+                } else if (cnt <= B->max_leaf && leafc <= split_cost) {
+                    make_leaf = 1;
+                } else {
+                    /* partition refs by bin of the chosen axis */
+                    int a = best_axis;
+                    int64_t i = 0, j = cnt - 1;
+                    while (i <= j) {
+                        int b = (int)(((double)(refs[i].lo[a] + refs[i].hi[a]) - cb.lo[a]) * k[a]);
+                        if (b < 0) b = 0;
+                        if (b >= nb) b = nb - 1;
+                        if (b < best_split) i++;
+                        else { Ref tmp = refs[i]; refs[i] = refs[j]; refs[j] = tmp; j--; }
+                    }
+                    mid = i;
+                    if (mid <= 0 || mid >= cnt) forced = 1;  /* cannot happen, but stay safe */
+                }
+            }
+            if (!make_leaf && forced) {
+                int axis = 0;
+                double ext = -1;
+                for (int a = 0; a < 3; a++) {
+                    double e = (double)cb.hi[a] - cb.lo[a];
+                    if (e > ext) { ext = e; axis = a; }
+                }
+                mid = cnt / 2;
+                select_median(refs, cnt, mid, axis);
+                B->forced_median++;
+            }
+        }
+        if (make_leaf) {
+            node->left = node->right = -1;
+            node->start = (int32_t)t.start;
+            node->count = (int32_t)cnt;
+            continue;
+        }
+        int64_t l = new_node(B), r = new_node(B);
+        if (l < 0 || r < 0) { free(stack); return -1; }
+        node = &B->nodes[t.node]; /* realloc may have moved it */
+        node->left = (int32_t)l;
+        node->right = (int32_t)r;
+        node->start = (int32_t)t.start;
+        node->count = (int32_t)cnt;
+        if (sp + 2 > 256) { free(stack); return -1; } /* depth is capped well below this */
+        stack[sp++] = (Task){r, t.start + mid, t.end, t.depth + 1};
+        stack[sp++] = (Task){l, t.start, t.start + mid, t.depth + 1};
+    }
+    free(stack);
+    return 0;
+}
+
+/* ---- growable float32 output ------------------------------------------------ */
+typedef struct {
+    float *p;
+    int64_t n, cap;
+} FBuf;
+
+static float *fbuf_grow(FBuf *f, int64_t k) {
+    if (f->n + k > f->cap) {
+        int64_t cap = f->cap ? f->cap : 4096;
+        while (cap < f->n + k) cap *= 2;
+        float *q = (float *)realloc(f->p, (size_t)cap * sizeof(float));
+        if (!q) return NULL;
+        f->p = q;
+        f->cap = cap;
+    }
+    float *r = f->p + f->n;
+    f->n += k;
+    return r;
+}
+
+typedef struct {
+    const float *tris;    /* n*9 */
+    const float *sph;     /* m*4 */
+    int kind;             /* 0 triangles, 1 spheres */
+    Builder *B;
+    FBuf *nodes, *prims;
+    int64_t wide_nodes, leaves, packets, max_wide_depth, filled_lanes;
+    int error;
+} Collapse;
+
+static inline int32_t as_i32(float f) { int32_t i; memcpy(&i, &f, 4); return i; }
+static inline float as_f32(int32_t i) { float f; memcpy(&f, &i, 4); return f; }
+
+/* Emit the packets of one BVH2 leaf; returns its (negative) leaf reference. */
+static int32_t emit_leaf(Collapse *C, const Node2 *leaf) {
+    const int W = C->B->width;
+    const int rows = C->kind == 0 ? TRI_ROWS : SPH_ROWS;
+    int64_t npk = (leaf->count + W - 1) / W;
+    if (npk > 8) { C->error = 2; return EMPTY_REF; }
+    if (C->prims->n % W) { C->error = 3; return EMPTY_REF; }
+    int64_t unit = C->prims->n / W;
+    if ((uint64_t)unit > LEAF_OFFSET_MAX) { C->error = 4; return EMPTY_REF; }
+    float *out = fbuf_grow(C->prims, npk * rows * W);
+    if (!out) { C->error = 1; return EMPTY_REF; }
+    for (int64_t p = 0; p < npk; p++) {
+        float *pk = out + p * rows * W;
+        for (int l = 0; l < W; l++) {
+            int64_t i = p * W + l;
+            if (i >= leaf->count) i = leaf->count - 1; /* pad with a duplicate: same hit, same id */
+            else C->filled_lanes++;
+            int32_t prim = C->B->refs[leaf->start + i].prim;
+            if (C->kind == 0) {
+                const float *v = C->tris + (int64_t)prim * 9;
+                for (int a = 0; a < 3; a++) {
+                    pk[(0 + a) * W + l] = v[a];
+                    pk[(3 + a) * W + l] = v[3 + a] - v[a];
+                    pk[(6 + a) * W + l] = v[6 + a] - v[a];
+                }
+                pk[9 * W + l] = as_f32(prim);
+            } else {
+                const float *s = C->sph + (int64_t)prim * 4;
+                float r = fabsf(s[3]);
+                float m = fmaxf(fabsf(s[0]), fmaxf(fabsf(s[1]), fabsf(s[2])));
+                for (int a = 0; a < 3; a++) pk[a * W + l] = s[a];
+                pk[3 * W + l] = r;
+                pk[4 * W + l] = r * (r + m);
+                pk[5 * W + l] = as_f32(prim);
+            }
+        }
+    }
+    C->leaves++;
+    C->packets += npk;
+    uint32_t code = ((uint32_t)C->kind << 30) | ((uint32_t)(npk - 1) << LEAF_OFFSET_BITS) | (uint32_t)unit;
+    return ~(int32_t)code;
+}
+
+/* ---- optimal collapse to 8-wide nodes (Ylitie, Karras, Laine 2017, sec. 3.1) -------
+ * cost[n][j]: least SAH cost of the BVH2 subtree n when it may occupy up to j child
+ * slots of its wide parent (j = 1: n is one child: a leaf or a wide node of its own).
+ *   leaf(n)     = A(n) packet_cost ceil(P(n) / W)           (if P(n) <= max_leaf)
+ *   internal(n) = A(n) + min_i cost[l][i] + cost[r][8 - i]   (n as a wide node)
+ *   cost[n][1]  = min(leaf, internal);  cost[n][j] = min(cost[n][j-1], min_i cost[l][i] + cost[r][j - i])
+ * Small subtrees thus merge into leaves and sparse bottom nodes fold into their parents. */
+typedef struct {
+    double cost[WIDE + 1];
+    int8_t split[WIDE + 1]; /* j >= 2: slots given to the left child, 0: use j - 1 slots; j = 1: 1 leaf, 0 node */
+} Dp;
+
+static void dp_compute(const Builder *B, const Node2 *N, int64_t nn, Dp *dp) {
+    for (int64_t n = nn - 1; n >= 0; n--) { /* children have larger indices than parents */
+        const Node2 *x = &N[n];
+        Dp *d = &dp[n];
+        double area = box_area(&x->box);
+        double leaf = x->count <= B->max_leaf ? area * leaf_cost(B, x->count) : INFINITY;
+        if (IS_LEAF2(x)) {
+            for (int j = 1; j <= WIDE; j++) { d->cost[j] = leaf; d->split[j] = 0; }
+            d->split[1] = 1;
+            continue;
+        }
+        const Dp *l = &dp[x->left], *r = &dp[x->right];
+        double dist[WIDE + 1];
+        int8_t arg[WIDE + 1];
+        for (int j = 2; j <= WIDE; j++) {
+            dist[j] = INFINITY;
+            arg[j] = 1;
+            for (int i = 1; i < j; i++) {
+                double c = l->cost[i] + r->cost[j - i];
+                if (c < dist[j]) { dist[j] = c; arg[j] = (int8_t)i; }
+            }
+        }
+        double internal = area + dist[WIDE];
+        d->cost[1] = leaf <= internal ? leaf : internal;
+        d->split[1] = leaf <= internal ? 1 : 0;
+        for (int j = 2; j <= WIDE; j++) {
+            if (d->cost[j - 1] <= dist[j]) { d->cost[j] = d->cost[j - 1]; d->split[j] = 0; }
+            else { d->cost[j] = dist[j]; d->split[j] = arg[j]; }
+        }
+    }
+}
+
+/* The BVH2 nodes that become the children of n's wide node when n may use k slots. */
+static void dp_gather(const Node2 *N, const Dp *dp, int32_t n, int k, int32_t *out, int *nout) {
+    while (k > 1 && dp[n].split[k] == 0) k--;
+    if (k == 1) { out[(*nout)++] = n; return; }
+    int i = dp[n].split[k];
+    dp_gather(N, dp, N[n].left, i, out, nout);
+    dp_gather(N, dp, N[n].right, k - i, out, nout);
+}
+
+static inline int dp_is_leaf(const Node2 *N, const Dp *dp, int32_t n) {
+    return IS_LEAF2(&N[n]) || dp[n].split[1] == 1;
+}
+
+/* Write the wide node of the BVH2 subtree n2 (decided internal); returns its index. */
+static int32_t collapse(Collapse *C, const Dp *dp, int32_t n2, int depth) {
+    const Node2 *N = C->B->nodes;
+    int32_t ch[WIDE];
+    int nc = 0;
+    int li = 1; /* the split of the 8 slots that internal(n2) chose */
+    double best = INFINITY;
+    for (int i = 1; i < WIDE; i++) {
+        double c = dp[N[n2].left].cost[i] + dp[N[n2].right].cost[WIDE - i];
+        if (c < best) { best = c; li = i; }
+    }
+    dp_gather(N, dp, N[n2].left, li, ch, &nc);
+    dp_gather(N, dp, N[n2].right, WIDE - li, ch, &nc);
+    if (depth + 1 > C->max_wide_depth) C->max_wide_depth = depth + 1;
+    int64_t idx = C->nodes->n / NODE_FLOATS;
+    if (idx >= (1 << 30)) { C->error = 4; return 0; }
+    if (!fbuf_grow(C->nodes, NODE_FLOATS)) { C->error = 1; return 0; }
+    C->wide_nodes++;
+    int32_t refs[WIDE];
+    for (int i = 0; i < WIDE; i++) refs[i] = EMPTY_REF;
+    for (int i = 0; i < nc && !C->error; i++)
+        refs[i] = dp_is_leaf(N, dp, ch[i]) ? emit_leaf(C, &N[ch[i]]) : collapse(C, dp, ch[i], depth + 1);
+    if (C->error) return 0;
+    float *nd = C->nodes->p + idx * NODE_FLOATS; /* after recursion: the buffer may have moved */
+    for (int i = 0; i < WIDE; i++) {
+        if (i < nc) {
+            const Box *b = &N[ch[i]].box;
+            for (int a = 0; a < 3; a++) {
+                nd[(2 * a) * WIDE + i] = b->lo[a];
+                nd[(2 * a + 1) * WIDE + i] = b->hi[a];
+            }
+        } else {
+            for (int a = 0; a < 3; a++) {
+                nd[(2 * a) * WIDE + i] = 1.0f;  /* inverted box; the EMPTY ref masks it anyway */
+                nd[(2 * a + 1) * WIDE + i] = -1.0f;
+            }
+        }
+        nd[CHILD_OFFSET + i] = as_f32(refs[i]);
+        nd[CHILD_OFFSET + WIDE + i] = 0.0f;
+    }
+    return (int32_t)idx;
+}
+
+/* Build one tree (triangles or spheres) and append it; returns its root ref and box. */
+static int build_tree(Collapse *C, int64_t n, int32_t *root_ref, Box *root_box, int64_t *bvh2_nodes) {
+    Builder *B = C->B;
+    B->refs = (Ref *)malloc((size_t)n * sizeof(Ref));
+    if (!B->refs) return -1;
+    for (int64_t i = 0; i < n; i++) {
+        Ref *r = &B->refs[i];
+        r->prim = (int32_t)i;
+        if (C->kind == 0) {
+            const float *v = C->tris + i * 9;
+            for (int a = 0; a < 3; a++) {
+                float lo = v[a], hi = v[a];
+                if (v[3 + a] < lo) lo = v[3 + a];
+                if (v[3 + a] > hi) hi = v[3 + a];
+                if (v[6 + a] < lo) lo = v[6 + a];
+                if (v[6 + a] > hi) hi = v[6 + a];
+                r->lo[a] = lo;
+                r->hi[a] = hi;
+            }
+        } else {
+            const float *s = C->sph + i * 4;
+            float rad = fabsf(s[3]);
+            for (int a = 0; a < 3; a++) {
+                /* round outward: the box must contain the float sphere */
+                r->lo[a] = nextafterf(s[a] - rad, -INFINITY);
+                r->hi[a] = nextafterf(s[a] + rad, INFINITY);
+            }
+        }
+    }
+    B->nnodes = 0;
+    B->depth_seen = 0;
+    if (build_bvh2(B, n) < 0) return -1;
+    *bvh2_nodes += B->nnodes;
+    *root_box = B->nodes[0].box;
+    Dp *dp = (Dp *)malloc((size_t)B->nnodes * sizeof(Dp));
+    if (!dp) return -1;
+    dp_compute(B, B->nodes, B->nnodes, dp);
+    if (dp_is_leaf(B->nodes, dp, 0)) *root_ref = emit_leaf(C, &B->nodes[0]);
+    else *root_ref = collapse(C, dp, 0, 0);
+    free(dp);
+    free(B->refs);
+    B->refs = NULL;
+    return C->error ? -1 : 0;
+}
+
+static int get_float_buffer(PyObject *obj, Py_buffer *view, const char *what) {
+    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return -1;
+    if (view->itemsize != 4 || (view->format && strcmp(view->format, "f") != 0 && strcmp(view->format, "<f") != 0 && strcmp(view->format, "=f") != 0)) {
+        PyErr_Format(PyExc_TypeError, "%s must be a C-contiguous float32 buffer", what);
+        PyBuffer_Release(view);
+        return -1;
+    }
+    return 0;
+}
+
+static PyObject *py_build(PyObject *self, PyObject *args, PyObject *kw) {
+    static char *kwlist[] = {"triangles", "spheres", "packet_width", "max_leaf", "bins", "max_depth", "packet_cost", NULL};
+    PyObject *tri_obj, *sph_obj;
+    int width = 8, max_leaf = 8, bins = 16, max_depth = 38;
+    double packet_cost = 1.0;
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "OO|iiiid", kwlist, &tri_obj, &sph_obj, &width, &max_leaf, &bins,
+                                     &max_depth, &packet_cost))
+        return NULL;
+    if (!(packet_cost > 0.0 && packet_cost < 100.0)) return PyErr_Format(PyExc_ValueError, "packet_cost must be in (0, 100)");
+    if (width != 4 && width != 8) return PyErr_Format(PyExc_ValueError, "packet_width must be 4 or 8");
+    if (max_leaf < 1 || max_leaf > 8 * width) return PyErr_Format(PyExc_ValueError, "max_leaf must be in 1..%d", 8 * width);
+    if (bins < 2 || bins > MAX_BINS) return PyErr_Format(PyExc_ValueError, "bins must be in 2..%d", MAX_BINS);
+    if (max_depth < 4 || max_depth > 200) return PyErr_Format(PyExc_ValueError, "max_depth must be in 4..200");
+
+    Py_buffer tv, sv;
+    if (get_float_buffer(tri_obj, &tv, "triangles") < 0) return NULL;
+    if (get_float_buffer(sph_obj, &sv, "spheres") < 0) { PyBuffer_Release(&tv); return NULL; }
+    int64_t nt = (int64_t)(tv.len / 4) / 9, ns = (int64_t)(sv.len / 4) / 4;
+    if (nt * 9 * 4 != tv.len || ns * 4 * 4 != sv.len || nt > INT32_MAX / 2 || ns > INT32_MAX / 2) {
+        PyBuffer_Release(&tv);
+        PyBuffer_Release(&sv);
+        return PyErr_Format(PyExc_ValueError, "triangles must hold n*9 and spheres m*4 float32 values");
+    }
+
+    Builder B = {0};
+    B.width = width;
+    B.max_leaf = max_leaf;
+    B.bins = bins;
+    B.max_depth = max_depth;
+    B.packet_cost = packet_cost;
+    FBuf nodes = {0}, prims = {0};
+    Collapse C = {0};
+    C.tris = (const float *)tv.buf;
+    C.sph = (const float *)sv.buf;
+    C.B = &B;
+    C.nodes = &nodes;
+    C.prims = &prims;
+    int32_t roots[2] = {EMPTY_REF, EMPTY_REF};
+    Box boxes[2];
+    int64_t bvh2_nodes = 0;
+    int rc = 0;
+    int depth_tri = 0, depth_sph = 0;
+
+    Py_BEGIN_ALLOW_THREADS
+    /* reserve the root slot first when both kinds exist, so the root is node 0 */
+    int both = nt > 0 && ns > 0;
+    if (both) {
+        if (!fbuf_grow(&nodes, NODE_FLOATS)) rc = -1;
+        else C.wide_nodes++;
+    }
+    if (rc == 0 && nt > 0) {
+        C.kind = 0;
+        rc = build_tree(&C, nt, &roots[0], &boxes[0], &bvh2_nodes);
+        depth_tri = B.depth_seen;
+    }
+    if (rc == 0 && ns > 0) {
+        C.kind = 1;
+        rc = build_tree(&C, ns, &roots[1], &boxes[1], &bvh2_nodes);
+        depth_sph = B.depth_seen;
+    }
+    if (rc == 0 && both) {
+        float *nd = nodes.p;
+        for (int i = 0; i < WIDE; i++) {
+            for (int a = 0; a < 3; a++) {
+                nd[(2 * a) * WIDE + i] = i < 2 ? boxes[i].lo[a] : 1.0f;
+                nd[(2 * a + 1) * WIDE + i] = i < 2 ? boxes[i].hi[a] : -1.0f;
+            }
+            nd[CHILD_OFFSET + i] = as_f32(i < 2 ? roots[i] : EMPTY_REF);
+            nd[CHILD_OFFSET + WIDE + i] = 0.0f;
+        }
+        C.max_wide_depth += 1;
+    }
+    Py_END_ALLOW_THREADS
+
+    free(B.nodes);
+    free(B.refs);
+    PyBuffer_Release(&tv);
+    PyBuffer_Release(&sv);
+    if (rc != 0) {
+        free(nodes.p);
+        free(prims.p);
+        if (C.error == 2) return PyErr_Format(PyExc_RuntimeError, "internal: leaf larger than 8 packets");
+        if (C.error == 4) return PyErr_Format(PyExc_ValueError, "scene too large for the BVH leaf encoding");
+        return PyErr_NoMemory();
+    }
+    int32_t root = EMPTY_REF;
+    if (nt > 0 && ns > 0) root = 0;
+    else if (nt > 0) root = roots[0];
+    else if (ns > 0) root = roots[1];
+
+    PyObject *nb = PyByteArray_FromStringAndSize(nodes.p ? (const char *)nodes.p : "", (Py_ssize_t)(nodes.n * 4));
+    PyObject *pb = PyByteArray_FromStringAndSize(prims.p ? (const char *)prims.p : "", (Py_ssize_t)(prims.n * 4));
+    free(nodes.p);
+    free(prims.p);
+    if (!nb || !pb) { Py_XDECREF(nb); Py_XDECREF(pb); return NULL; }
+    PyObject *res = Py_BuildValue(
+        "{s:N,s:N,s:i,s:L,s:L,s:L,s:L,s:L,s:i,s:i,s:L,s:L,s:i}",
+        "nodes", nb, "prims", pb, "root", (int)root,
+        "wide_nodes", (long long)C.wide_nodes, "leaves", (long long)C.leaves,
+        "packets", (long long)C.packets, "bvh2_nodes", (long long)bvh2_nodes,
+        "max_wide_depth", (long long)C.max_wide_depth,
+        "bvh2_depth_triangles", depth_tri, "bvh2_depth_spheres", depth_sph,
+        "forced_median_splits", (long long)B.forced_median,
+        "filled_lanes", (long long)C.filled_lanes, "packet_width", width);
+    return res;
+}
+
+static PyMethodDef methods[] = {
+    {"build", (PyCFunction)(void (*)(void))py_build, METH_VARARGS | METH_KEYWORDS,
+     "build(triangles, spheres, packet_width=8, max_leaf=8, bins=16, max_depth=38, packet_cost=1.0) -> dict"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_build", "Binned-SAH BVH builder (C).", -1, methods};
+
+PyMODINIT_FUNC PyInit__build(void) {
+    PyObject *m = PyModule_Create(&module);
+    if (!m) return NULL;
+    PyModule_AddIntConstant(m, "WIDE", WIDE);
+    PyModule_AddIntConstant(m, "NODE_FLOATS", NODE_FLOATS);
+    PyModule_AddIntConstant(m, "TRI_ROWS", TRI_ROWS);
+    PyModule_AddIntConstant(m, "SPH_ROWS", SPH_ROWS);
+    PyModule_AddIntConstant(m, "EMPTY_REF", EMPTY_REF);
+    return m;
+}
