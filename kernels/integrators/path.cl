@@ -59,9 +59,6 @@ __kernel void path_trace(
     float eta_scale = 1.0f;     // removes radiance scaling by refraction from the RR estimate
 
     for (int depth = 0; depth < max_depth; ++depth) {
-        // Dimensions of a vertex are fixed (5), so stratification lines up across paths.
-        uint dim_base = 2u + 5u * (uint)depth;
-        smp.dim = dim_base;
         Hit hit;
         if (!scene_intersect(&geo, &ray, &hit)) {
             float3 Le = environment_radiance(&sd);
@@ -103,12 +100,10 @@ __kernel void path_trace(
         float3 wo_l = to_local(wo, tt, tb, ns);
 
         // 2. Next-event estimation (not for delta BSDFs: they cannot meet a sampled direction).
-        float4 u1d = sampler_next_4x1d(&smp);   // light choice, lobe choice, roulette
-        float u_light = u1d.x;
-        float2 u_light2 = sampler_next_2d(&smp);
+        VertexSamples u = sampler_vertex(&smp, depth);
         if (!material_is_delta(&m) && sd.n_lights > 0) {
             LightSample ls;
-            if (light_sample(&sd, s.p, u_light, u_light2, &ls) && ls.pdf > 0.0f) {
+            if (light_sample(&sd, s.p, u.choose_light, u.light, &ls) && ls.pdf > 0.0f) {
                 float3 wi_l = to_local(ls.wi, tt, tb, ns);
                 // Reject directions on the wrong side of the true surface (shading-normal leaks).
                 if (wi_l.z > 0.0f && dot(ls.wi, ng) > 0.0f) {
@@ -134,11 +129,8 @@ __kernel void path_trace(
         }
 
         // 3. BSDF sampling of the next direction.
-        float u_lobe = u1d.y;
-        float2 u_bsdf = sampler_next_2d(&smp);
-        float u_rr = u1d.z;
         BsdfSample bs;
-        if (!bsdf_sample(&m, wo_l, u_lobe, u_bsdf, eta_rel, &bs)) break;
+        if (!bsdf_sample(&m, wo_l, u.choose_lobe, u.bsdf, eta_rel, &bs)) break;
         float3 wi = to_world(bs.wi, tt, tb, ns);
         // A reflection must leave on wo's side of the geometry, a refraction on the other.
         int refracted = bs.wi.z < 0.0f;
@@ -152,7 +144,7 @@ __kernel void path_trace(
         // Russian roulette once the path has rr_depth segments (Mitsuba's rule).
         if (depth + 1 >= rr_depth) {
             float q = fmin(max3(beta) * eta_scale, 0.95f);
-            if (u_rr >= q) break;
+            if (u.roulette >= q) break;
             beta /= q;
         }
         if (!any(beta > 0.0f)) break;

@@ -93,6 +93,44 @@ inline float4 sampler_next_4x1d(Sampler* s) {
     return (float4)(uint_to_unit_float(h.x), uint_to_unit_float(h.y), uint_to_unit_float(h.z), uint_to_unit_float(h.w));
 }
 
+// The random numbers of one path vertex: a light sample and a BSDF sample (2-D each)
+// and three 1-D decisions. The first SOBOL_VERTICES vertices take their 2-D samples
+// from the padded Owen-scrambled Sobol' points, where stratification pays; deeper
+// vertices, whose contribution is small and already decorrelated by the bounces
+// before them, take all seven from two hashes (measured: the same error at equal
+// samples on the Cornell box, and faster).
+#define SOBOL_VERTICES 2
+
+typedef struct {
+    float2 light;
+    float2 bsdf;
+    float choose_light;
+    float choose_lobe;
+    float roulette;
+} VertexSamples;
+
+inline float2 sampler_next_2d(Sampler* s);
+
+inline VertexSamples sampler_vertex(Sampler* s, int depth) {
+    VertexSamples v;
+    s->dim = 2u + 5u * (uint)depth;
+    if (depth < SOBOL_VERTICES && s->kind == 0u) {
+        float4 u = sampler_next_4x1d(s);
+        v.choose_light = u.x; v.choose_lobe = u.y; v.roulette = u.z;
+        v.light = sampler_next_2d(s);
+        v.bsdf = sampler_next_2d(s);
+    } else {
+        uint4 a = pcg4d((uint4)(s->seed, s->pixel, s->index, s->dim ^ 0x7f4a7c15u));
+        uint4 b = pcg4d((uint4)(s->seed, s->pixel, s->index, s->dim ^ 0x94d049bbu));
+        v.light = (float2)(uint_to_unit_float(a.x), uint_to_unit_float(a.y));
+        v.bsdf = (float2)(uint_to_unit_float(a.z), uint_to_unit_float(a.w));
+        v.choose_light = uint_to_unit_float(b.x);
+        v.choose_lobe = uint_to_unit_float(b.y);
+        v.roulette = uint_to_unit_float(b.z);
+    }
+    return v;
+}
+
 inline float2 sampler_next_2d(Sampler* s) {
     uint dim = s->dim;
     s->dim += 2u;
