@@ -42,11 +42,18 @@ class Settings(BaseSettings):
     host: str = "127.0.0.1"
     port: int = 8000
     max_upload_bytes: int = Field(default=512 * 1024 * 1024, ge=1)
+    max_queued_jobs_per_client: int = Field(
+        default=1000, ge=1,
+        description="unfinished (queued or running) jobs one client may have (429 past it); "
+        "a client is its token, or its source address on a farm without tokens",
+    )
+    session_seconds: float = Field(default=3600.0, gt=0, description="lifetime of the dashboard's session cookie")
 
     # -- worker and OpenCL ----------------------------------------------------------------
     opencl_platform: str = Field(
         default="Portable Computing Language",
-        description="substring of the OpenCL platform name to use (never the first one blindly)",
+        description="substring of the OpenCL platform's name, version or vendor (e.g. 'PoCL 3.1'); "
+        "the first platform that matches is used, never simply the first one",
     )
     opencl_device: str = Field(default="", description="substring of the device name; empty: the platform's first CPU device")
     pocl_cache_dir: Path = Field(default_factory=lambda: _default_cache_dir() / "pocl")

@@ -69,6 +69,38 @@ class Device:
         return max(ls, (n + ls - 1) // ls * ls)
 
 
+class KernelLauncher:
+    """A kernel whose arguments are laid out as: fixed ones, per-launch int32s, fixed ones, outputs.
+
+    The fixed arguments are set once (pyopencl re-sets every argument on each
+    call otherwise: ~0.7 ms for the path tracer's 45); a launch sets only the
+    per-launch integers and the output buffers.
+    """
+
+    def __init__(self, kernel, head: list, n_varying: int, tail: list):
+        self.kernel = kernel
+        for i, a in enumerate(head):
+            kernel.set_arg(i, a)
+        self.first_varying = len(head)
+        self.n_varying = n_varying
+        for i, a in enumerate(tail):
+            kernel.set_arg(len(head) + n_varying + i, a)
+        self.first_out = len(head) + n_varying + len(tail)
+        self._outs: list | None = None
+
+    def launch(self, device: "Device", n_items: int, varying, outs: list) -> None:
+        import numpy as np
+        import pyopencl as cl
+
+        for i, v in enumerate(varying):
+            self.kernel.set_arg(self.first_varying + i, np.int32(v))
+        if self._outs is None or any(a is not b for a, b in zip(self._outs, outs)):
+            for i, a in enumerate(outs):
+                self.kernel.set_arg(self.first_out + i, a)
+            self._outs = list(outs)
+        cl.enqueue_nd_range_kernel(device.queue, self.kernel, (device.global_size(n_items),), (device.local_size,))
+
+
 _default: Device | None = None
 _default_lock = threading.Lock()
 
@@ -80,9 +112,10 @@ def open_device(settings: Settings | None = None) -> Device:
 
     platforms = cl.get_platforms()
     wanted = settings.opencl_platform.lower()
-    matches = [p for p in platforms if wanted in p.name.lower() or wanted in p.vendor.lower()]
+    # Matched against name, version and vendor: two PoCLs share a name ("PoCL 3.1" vs "PoCL 3.0-rc2").
+    matches = [p for p in platforms if wanted in f"{p.name} {p.version} {p.vendor}".lower()]
     if not matches:
-        names = ", ".join(repr(p.name) for p in platforms) or "none"
+        names = ", ".join(repr(f"{p.name} {p.version}") for p in platforms) or "none"
         raise DeviceError(f"no OpenCL platform matches opencl_platform={settings.opencl_platform!r} (found: {names})")
     platform = matches[0]
     devices = platform.get_devices()

@@ -32,6 +32,9 @@ from .scene_compile import compile_scene
 from .scene_device import SceneBuffers
 
 
+MIN_PASS_ITEMS = 16384
+
+
 class RenderCancelled(Exception):
     """should_stop() returned True between two sample passes."""
 
@@ -55,8 +58,12 @@ class SceneRenderer:
         self.device_geometry = self.geometry.upload(self.device)
         self.scene_buffers = SceneBuffers(self.device, cs)
         self.max_tile = scene.film.tile_size
+        # PoCL spends ~0.7 ms per enqueue: passes get at least MIN_PASS_ITEMS work-items
+        # (16 spp for a 32x32 tile), which still stop within ~20 ms of a cancel.
+        tile_pixels = self.max_tile * self.max_tile
+        self.samples_per_pass = max(self.samples_per_pass, -(-MIN_PASS_ITEMS // tile_pixels))
         self.film = TileFilm(self.device, scene.film, self.max_tile)
-        self.samples = SampleBuffers(self.device, self.max_tile * self.max_tile * self.samples_per_pass)
+        self.samples = SampleBuffers(self.device, tile_pixels * self.samples_per_pass)
         self.integrator = make_integrator(
             self.device, scene, cs, self.device_geometry.kernel_args, self.scene_buffers.kernel_args, assets,
             bounds=self.geometry.bounds,

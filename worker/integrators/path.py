@@ -12,7 +12,7 @@ import kernels
 from service.scene import Scene
 from service.scene.tiles import Tile
 
-from ..device import Device
+from ..device import Device, KernelLauncher
 from ..film import SampleBuffers
 
 SAMPLER_KIND = {"sobol": 0, "independent": 1}
@@ -41,19 +41,12 @@ class PathTracer:
             np.int32(integ.max_depth),
             np.int32(integ.rr_depth),
         ]
+        self.launcher = KernelLauncher(self.kernel, self.fixed_args, 6, self.settings_args)
 
     def launch(self, tile: Tile, sample0: int, n_samples: int, out: SampleBuffers) -> None:
-        i32 = np.int32
         n = tile.pixels * n_samples
         if n > out.capacity:
             raise ValueError("sample pass larger than the sample buffers")
-        self.kernel(
-            self.device.queue,
-            (self.device.global_size(n),),
-            (self.device.local_size,),
-            *self.fixed_args,
-            i32(tile.x0), i32(tile.y0), i32(tile.width), i32(tile.height),
-            i32(sample0), i32(n_samples),
-            *self.settings_args,
-            *out.args,
+        self.launcher.launch(
+            self.device, n, (tile.x0, tile.y0, tile.width, tile.height, sample0, n_samples), out.args
         )
