@@ -3,7 +3,8 @@
 // service/scene/film.py; tests/test_filters.py integrates these very functions.
 //   0 box       f1 = 1 on [-r, r)
 //   1 tent      f1 = 1 - |x|/r
-//   2 gaussian  f1 = max(0, exp(-x^2/(2 s^2)) - exp(-r^2/(2 s^2)))       p0 = s
+//   2 gaussian  f1 = max(0, exp(-x^2/(2 s^2)) - exp(-r^2/(2 s^2)))       p0 = -1/(2 s^2),
+//               p1 = exp(-r^2/(2 s^2)) (both precomputed by the host: filter_params)
 //   3 mitchell  f1 = M_{B,C}(2x/r), the Mitchell-Netravali cubic on [-2,2] p0 = B, p1 = C
 #ifndef FILM_FILTERS_CL
 #define FILM_FILTERS_CL
@@ -29,10 +30,7 @@ inline float filter1(int type, float r, float p0, float p1, float x) {
     switch (type) {
         case FILTER_BOX: return 1.0f;
         case FILTER_TENT: return fmax(0.0f, 1.0f - fabs(x) / r);
-        case FILTER_GAUSSIAN: {
-            float k = -0.5f / (p0 * p0);
-            return fmax(0.0f, exp(k * x * x) - exp(k * r * r));
-        }
+        case FILTER_GAUSSIAN: return fmax(0.0f, native_exp(p0 * x * x) - p1);
         case FILTER_MITCHELL: return mitchell1(2.0f * x / r, p0, p1);
     }
     return 0.0f;
