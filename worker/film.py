@@ -54,6 +54,8 @@ class TileFilm:
         self.aov1 = cl.Buffer(device.ctx, mf.READ_WRITE, 16 * max_tile * max_tile)
         program = device.program(kernels.source("film/splat.cl"), ("-cl-mad-enable",))
         self.kernel = cl.Kernel(program, "splat_gather")
+        self.weights_kernel = cl.Kernel(program, "filter_weights")
+        self._weights = None
 
     def begin(self, tile: Tile, region: Tile) -> None:
         import pyopencl as cl
@@ -65,17 +67,30 @@ class TileFilm:
         cl.enqueue_fill_buffer(q, self.aov0, zero, 0, 16 * tile.pixels)
         cl.enqueue_fill_buffer(q, self.aov1, zero, 0, 16 * tile.pixels)
 
+    def _weights_buffer(self, samples: SampleBuffers):
+        import pyopencl as cl
+
+        if self._weights is None:
+            nbytes = 4 * samples.capacity * 2 * (2 * self.margin + 1)
+            self._weights = cl.Buffer(self.device.ctx, cl.mem_flags.READ_WRITE, nbytes)
+        return self._weights
+
     def splat(self, tile: Tile, region: Tile, samples: SampleBuffers, n_samples: int) -> None:
         i32, f32 = np.int32, np.float32
+        q, ls = self.device.queue, (self.device.local_size,)
+        weights = self._weights_buffer(samples)
+        self.weights_kernel(
+            q, (self.device.global_size(tile.pixels * n_samples),), ls,
+            i32(tile.x0), i32(tile.y0), i32(tile.width), i32(tile.height), i32(n_samples), i32(self.margin),
+            i32(self.filter_type), f32(self.filter_r), f32(self.filter_p0), f32(self.filter_p1),
+            samples.film, weights,
+        )
         self.kernel(
-            self.device.queue,
-            (self.device.global_size(region.pixels),),
-            (self.device.local_size,),
+            q, (self.device.global_size(region.pixels),), ls,
             i32(tile.x0), i32(tile.y0), i32(tile.width), i32(tile.height),
             i32(region.x0), i32(region.y0), i32(region.width), i32(region.height),
             i32(n_samples), i32(self.margin),
-            i32(self.filter_type), f32(self.filter_r), f32(self.filter_p0), f32(self.filter_p1),
-            *samples.args,
+            samples.radiance, weights, samples.aov0, samples.aov1,
             self.sum_wl, self.sum_w, self.aov0, self.aov1,
         )
 

@@ -36,8 +36,4 @@ inline float filter1(int type, float r, float p0, float p1, float x) {
     return 0.0f;
 }
 
-inline float filter2(int type, float r, float p0, float p1, float dx, float dy) {
-    return filter1(type, r, p0, p1, dx) * filter1(type, r, p0, p1, dy);
-}
-
 #endif

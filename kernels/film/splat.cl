@@ -6,15 +6,40 @@
 // which OpenCL 1.2 lacks for floats) visits, for region pixel p, only the
 // source pixels q with |q - p| <= m, in a fixed order: the sums are
 // deterministic. The AOVs are plain sums over a pixel's own samples.
+//
+// The filter is separable and a sample only reaches the 2m+1 columns and rows
+// around its own pixel, so `filter_weights` first evaluates, per sample, its
+// 2m+1 column weights and 2m+1 row weights; the gather then multiplies two of
+// them instead of evaluating the filter for every (pixel, sample) pair.
 #include "film/filters.cl"
+
+__kernel void filter_weights(
+    int tile_x0, int tile_y0, int tile_w, int tile_h, int n_samples, int margin,
+    int filter_type, float filter_r, float filter_p0, float filter_p1,
+    __global const float2* restrict film,
+    __global float* restrict weights)      // per sample: 2m+1 column weights, then 2m+1 row weights
+{
+    int i = get_global_id(0);
+    int tile_pixels = tile_w * tile_h;
+    if (i >= tile_pixels * n_samples) return;
+    int q = i % tile_pixels;
+    float qx = (float)(tile_x0 + q % tile_w), qy = (float)(tile_y0 + q / tile_w);
+    float2 f = film[i];
+    int span = 2 * margin + 1;
+    __global float* w = weights + (size_t)i * 2 * span;
+    for (int k = 0; k < span; ++k) {
+        float o = (float)(k - margin) + 0.5f;   // centre of the pixel k - m away, relative to q
+        w[k] = filter1(filter_type, filter_r, filter_p0, filter_p1, f.x - (qx + o));
+        w[span + k] = filter1(filter_type, filter_r, filter_p0, filter_p1, f.y - (qy + o));
+    }
+}
 
 __kernel void splat_gather(
     int tile_x0, int tile_y0, int tile_w, int tile_h,
     int region_x0, int region_y0, int region_w, int region_h,
     int n_samples, int margin,
-    int filter_type, float filter_r, float filter_p0, float filter_p1,
     __global const float4* restrict radiance,
-    __global const float2* restrict film,
+    __global const float* restrict weights,
     __global const float4* restrict aov0,
     __global const float4* restrict aov1,
     __global float4* restrict sum_wl,      // per region pixel, accumulated across passes
@@ -26,22 +51,24 @@ __kernel void splat_gather(
     if (gid >= region_w * region_h) return;
     int rx = region_x0 + gid % region_w;
     int ry = region_y0 + gid / region_w;
-    float cx = (float)rx + 0.5f, cy = (float)ry + 0.5f;
     int tile_pixels = tile_w * tile_h;
+    int span = 2 * margin + 1;
 
     int qx0 = max(tile_x0, rx - margin), qx1 = min(tile_x0 + tile_w - 1, rx + margin);
     int qy0 = max(tile_y0, ry - margin), qy1 = min(tile_y0 + tile_h - 1, ry + margin);
     float4 acc = (float4)(0.0f);
     float accw = 0.0f;
     for (int qy = qy0; qy <= qy1; ++qy) {
+        int oy = span + (ry - qy) + margin;        // row weight index of this pixel for samples of q
         for (int qx = qx0; qx <= qx1; ++qx) {
+            int ox = (rx - qx) + margin;
             int q = (qy - tile_y0) * tile_w + (qx - tile_x0);
             for (int s = 0; s < n_samples; ++s) {
                 int i = s * tile_pixels + q;
-                float2 f = film[i];
-                float w = filter2(filter_type, filter_r, filter_p0, filter_p1, f.x - cx, f.y - cy);
-                acc += w * radiance[i];
-                accw += w;
+                __global const float* w = weights + (size_t)i * 2 * span;
+                float wi = w[ox] * w[oy];
+                acc += wi * radiance[i];
+                accw += wi;
             }
         }
     }
