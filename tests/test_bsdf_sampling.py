@@ -48,9 +48,17 @@ __kernel void bsdf_eval_k(__global const float4* mat, float4 wo, int n, __global
 N = 1_000_000
 
 
+class BsdfProgram:
+    def __init__(self, program):
+        import pyopencl as cl
+
+        self.bsdf_sample_k = cl.Kernel(program, "bsdf_sample_k")
+        self.bsdf_eval_k = cl.Kernel(program, "bsdf_eval_k")
+
+
 @pytest.fixture(scope="module")
 def program(device):
-    return device.program(kernels.source_from_text(KERNEL))
+    return BsdfProgram(device.program(kernels.source_from_text(KERNEL)))
 
 
 def _mat_buffer(device, material):

@@ -58,9 +58,17 @@ __kernel void pdf_warp(int which, float param, int n, __global const float4* pts
 N = 1_000_000
 
 
+class WarpProgram:
+    def __init__(self, program):
+        import pyopencl as cl
+
+        self.sample_warp = cl.Kernel(program, "sample_warp")
+        self.pdf_warp = cl.Kernel(program, "pdf_warp")
+
+
 @pytest.fixture(scope="module")
 def warp_program(device):
-    return device.program(kernels.source_from_text(KERNEL))
+    return WarpProgram(device.program(kernels.source_from_text(KERNEL)))
 
 
 def run_samples(device, program, which, param, n=N, seed=7):
