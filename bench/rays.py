@@ -2,17 +2,41 @@
 
     python -m bench.rays                      # ~1M triangles, 1M rays per kind
     python -m bench.rays --triangles 100000 --rays 200000
-    python -m bench.rays --wg-method cbs      # PoCL work-group method (separate kernel cache)
+    python -m bench.rays --pocl pypi          # or debian: pick the PoCL (both may be installed)
 
 Prints the OpenCL platform that ran, the BVH build time of the generated mesh
 (bench/meshes.py, fixed seed), then closest-hit Mrays/s for coherent primary
-rays (pinhole camera, rays in tile order) and incoherent rays (random points
-on the surface, uniformly random directions), and any-hit Mrays/s for shadow
-rays towards an area light; with `embreex` importable the same rays through
-Embree (rtcIntersect1/rtcOccluded1 per ray, one thread) in the same run, its
-commit time, the agreement of the hits, and the ratios ours / Embree, per
-wall-clock second and per CPU second (time.process_time: the whole process,
-PoCL's threads included).
+rays (pinhole camera, rays in 16x16 tile order) and incoherent rays (random
+points on the surface, uniformly random directions), and any-hit Mrays/s for
+shadow rays towards an area light; with `embreex` importable the same rays
+through Embree (rtcIntersect1/rtcOccluded1 per ray, one thread) in the same
+run, its commit time, the agreement of the hits, and the ratios ours / Embree,
+per wall-clock second and per CPU second (time.process_time: the whole
+process, PoCL's threads included). Each query runs --repeats times, ours and
+Embree's, and the fastest run counts.
+
+What was measured on the 2-vCPU development machine (shared with other jobs,
+so compare per CPU-second; 1M triangles, 1M rays; ratios ours / Embree):
+
+  final, PoCL 3.0-rc2 (PyPI)    primary 8.96 Mr/CPU-s (1.02x), incoherent 1.32 (1.29x),
+                                shadow 1.60 (1.06x); build 0.69 s; Embree commit 0.17 s
+  final, PoCL 3.1 (Debian)      primary 8.87 (1.01x), incoherent 1.36 (1.33x), shadow 1.64 (1.05x)
+  wall clock (2 PoCL threads vs Embree's one): about 2x Embree on all three.
+
+  steps (PoCL 3.0-rc2), incoherent / primary / shadow ratio per CPU-second:
+  - BVH8, float4 packets of 4, OpenCL builtins used freely   0.57 / 0.53 / 0.55
+  - no OpenCL builtin calls in hot code (PyPI PoCL calls every builtin, vload8,
+    select, min, fabs, any, dot..., through the PLT; Debian's inlines them)  0.81 / 0.88 / 0.67
+  - float8 packets of 8 triangles, leaves <= 8: +22 % / +13 % / +8 %
+  - prefetching the entered children when two or more: +20 % / 0 / +16 %
+  - optimal SAH collapse (DP) instead of greedy: 26k instead of 40k nodes, +5-10 %
+  tried and dropped: 8-bit quantized 128-byte nodes (-11 % primary, 0 incoherent,
+  -4 % shadow); distance-sorted any-hit (-6 % shadow); leaves <= 6 (-20 %) or 16
+  (same as 8); packets of 4 with leaves of 8 (+3 %, below float8); 12 or 32 SAH bins
+  and SAH packet costs 0.5-2.5 (within noise); POCL_WORK_GROUP_METHOD=cbs (neither
+  PoCL here knows it: "Unknown work group generation method", falls back to auto).
+  The triangle tolerance costs agreement at grazing incidence: with TRI_TOL = 2e-6,
+  3 % of the primary rays hit a neighbouring triangle of Embree's; 1.5e-7: 0.26 %.
 """
 
 from __future__ import annotations
@@ -134,15 +158,28 @@ def main(argv=None) -> int:
     ap.add_argument("--triangles", type=int, default=1_000_000, help="mesh size (about)")
     ap.add_argument("--rays", type=int, default=1_000_000, help="rays per kind")
     ap.add_argument("--seed", type=int, default=7)
-    ap.add_argument("--repeats", type=int, default=3, help="timed launches of our kernels (best is kept)")
+    ap.add_argument("--repeats", type=int, default=2, help="timed runs of each query, ours and Embree's (best is kept)")
     ap.add_argument("--wg-method", default=os.environ.get("POCL_WORK_GROUP_METHOD", ""),
-                    help="POCL_WORK_GROUP_METHOD (e.g. cbs, loopvec); empty: PoCL's default")
+                    help="POCL_WORK_GROUP_METHOD (loopvec, cbs; PoCL 3.0-rc2 knows no cbs and says "
+                         "'Unknown work group generation method'); empty: PoCL's default")
+    ap.add_argument("--pocl", default="",
+                    help="which OpenCL ICD to load: 'pypi' (the pocl-binary-distribution wheel), 'debian' "
+                         "(/etc/OpenCL/vendors/pocl.icd) or a path to an .icd file; empty: the ICD loader's choice")
     ap.add_argument("--packet-width", type=int, default=None, help="leaf packet width (4 or 8)")
     ap.add_argument("--max-leaf", type=int, default=None, help="primitives per BVH leaf at most")
     ap.add_argument("--options", default="", help="extra OpenCL build options")
     ap.add_argument("--no-embree", action="store_true")
     args = ap.parse_args(argv)
 
+    if args.pocl:
+        icd = {"debian": "/etc/OpenCL/vendors/pocl.icd"}.get(args.pocl, args.pocl)
+        if args.pocl == "pypi":
+            import importlib.util
+
+            icd = os.path.join(os.path.dirname(importlib.util.find_spec("pyopencl").origin), ".libs", "pocl.icd")
+        if not os.path.isfile(icd):
+            ap.error(f"no ICD file {icd}")
+        os.environ["OCL_ICD_VENDORS"] = icd  # before pyopencl loads the ICD loader
     if args.wg_method:
         os.environ["POCL_WORK_GROUP_METHOD"] = args.wg_method
         # PoCL's kernel cache is not keyed by the work-group method: keep one cache per method.
@@ -151,7 +188,6 @@ def main(argv=None) -> int:
         os.environ["POCL_CACHE_DIR"] = str(get_settings().pocl_cache_dir) + f"-{args.wg_method}"
 
     from bench.meshes import terrain_with_rocks
-    from worker.bvh import build as bvh_build
     from worker.device import default_device
     from worker.geometry import GeometryBuffers, RayQueries
 
@@ -206,12 +242,14 @@ def main(argv=None) -> int:
         tm, (res, tval) = run_ours(q, rays, kind, args.repeats)
         row = {"name": name, "n": n, "ours": tm, "hits": float(np.mean(res >= 0) if kind == "closest" else np.mean(res))}
         if embree is not None:
-            with Timer() as te:
-                if kind == "closest":
-                    eres = embree.run(o, d)
-                else:
-                    eres = embree.run(o, d, dists=np.full(n, tmax, np.float32), query="OCCLUDED")
-            row["embree"] = te
+            for _ in range(args.repeats):  # best of the same number of runs as ours
+                with Timer() as te:
+                    if kind == "closest":
+                        eres = embree.run(o, d)
+                    else:
+                        eres = embree.run(o, d, dists=np.full(n, tmax, np.float32), query="OCCLUDED")
+                if "embree" not in row or te.wall < row["embree"].wall:
+                    row["embree"] = te
             if kind == "closest":
                 mine = np.where(res == np.iinfo(np.int32).min, -1, res)
                 row["agree"] = float(np.mean(mine == eres))

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 import kernels
-from worker.bvh.build import PACKET_WIDTH, SPH_ROWS, TRI_ROWS, sphere_packets, triangle_packets
+from worker.bvh.build import sphere_packets, triangle_packets
 
 F32_EPS = np.float32(2.0**-24)
 
@@ -196,5 +196,5 @@ def device():
     return default_device()
 
 
-__all__ = ["PACKET_WIDTH", "TRI_ROWS", "SPH_ROWS", "F32_EPS", "run_pairs", "ref_triangles", "ref_spheres",
+__all__ = ["F32_EPS", "run_pairs", "ref_triangles", "ref_spheres",
            "closest_of", "icosphere", "bumpy_closed_mesh", "random_unit", "device"]

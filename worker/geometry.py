@@ -53,9 +53,12 @@ class GeometryBuffers:
         """triangles: (n, 3, 3) float32 world-space vertices (n may be 0);
         spheres: (m, 4) float32 rows (cx, cy, cz, radius) (m may be 0)."""
         t0 = time.perf_counter()
-        tris = np.asarray(triangles, dtype=np.float32).reshape(-1, 3, 3) if np.size(triangles) else np.zeros((0, 3, 3), np.float32)
-        sph = np.asarray(spheres, dtype=np.float32).reshape(-1, 4) if np.size(spheres) else np.zeros((0, 4), np.float32)
-        bvh = build_bvh(tris, sph, **bvh_options)
+        tris = np.zeros((0, 3, 3), np.float32) if triangles is None or np.size(triangles) == 0 else np.asarray(triangles, np.float32)
+        if tris.ndim == 2 and tris.shape[1] == 9:
+            tris = tris.reshape(-1, 3, 3)
+        sph = np.zeros((0, 4), np.float32) if spheres is None or np.size(spheres) == 0 else np.asarray(spheres, np.float32)
+        bvh = build_bvh(tris, sph, **bvh_options)  # checks shapes and finiteness
+        tris, sph = tris.reshape(-1, 3, 3), sph.reshape(-1, 4)
         lo = np.full(3, np.inf, np.float32)
         hi = np.full(3, -np.inf, np.float32)
         if len(tris):
@@ -81,6 +84,9 @@ class GeometryBuffers:
     def upload(self, device) -> DeviceGeometry:
         import pyopencl as cl
 
+        # the kernels load node rows and packets as aligned float8 vectors
+        if int(device.device.mem_base_addr_align) < 256:
+            raise RuntimeError("the OpenCL device aligns buffers to less than 32 bytes")
         mf = cl.mem_flags
         nodes = self.bvh.nodes if self.bvh.nodes.size else _DUMMY
         prims = self.bvh.prims if self.bvh.prims.size else _DUMMY

@@ -17,8 +17,9 @@
 // PERFORMANCE RULE (PoCL 3.0 from PyPI): OpenCL builtin functions (vload8,
 // select, min, max, fabs, any, dot, sqrt, ...) are NOT inlined there: each is
 // a call through the PLT into PoCL's kernel library, which made the first
-// version of this traversal several times slower. Hot code below uses only
-// operators, swizzles, as_typeN() and clang __builtin_* (all inline).
+// version of this traversal 1.4-1.7x slower. Hot code below uses only
+// operators, swizzles, as_typeN() and clang __builtin_* (all inline; Debian's
+// PoCL 3.1 inlines the builtins too, so this costs nothing there).
 #ifndef GEOMETRY_BVH_LAYOUT_CL
 #define GEOMETRY_BVH_LAYOUT_CL
 

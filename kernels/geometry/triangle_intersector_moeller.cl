@@ -9,10 +9,13 @@
 // |e1|_1 + |e2|_1. In exact arithmetic the two triangles on a shared edge have
 // opposite edge functions, so, as long as the rounding stays below tol, at
 // least one of them accepts a ray through the edge or a vertex: no ray leaks.
-// TRI_TOL is ~4x the largest error measured (tests/test_intersect_triangle.py
-// measures it on the device and checks the margin). Triangles grow by
-// ~TRI_TOL x distance / cos(incidence): invisible, but at grazing incidence
-// a ray near an edge may report the neighbour (same surface point up to that).
+// TRI_TOL is 3.5x the largest rounding error measured on the device
+// (tests/test_intersect_triangle.py measures it and checks the margin) and 5x
+// the smallest value that let no ray leak in 1.6M rays aimed at the edges and
+// vertices of closed meshes (a worst-case rounding bound, never approached in
+// practice, is ~3x tol). Triangles grow by ~TRI_TOL x distance / cos(incidence):
+// invisible, but at grazing incidence a ray near an edge may report the
+// neighbour (the same surface point up to that).
 // Degenerate (zero-area) triangles and rays in a triangle's plane fail
 // det > TRI_DET_EPS |d|_1 scale^2 and never hit (no division by ~0, no NaN).
 #ifndef GEOMETRY_TRIANGLE_MOELLER_CL
@@ -21,7 +24,7 @@
 #include "core/ray.cl"
 #include "geometry/bvh_layout.cl"
 
-#ifndef TRI_TOL
+#ifndef TRI_TOL  // overridable only for tests
 #define TRI_TOL 1.5e-7f
 #endif
 #define TRI_DET_EPS 1.5e-7f

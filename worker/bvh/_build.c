@@ -1,9 +1,12 @@
 /*
- * clfarm BVH builder: binned-SAH BVH2 over primitive boxes, collapsed to an
- * 8-wide BVH and flattened into the two float32 buffers the device traverses
- * (kernels/geometry/bvh_layout.cl documents the layout; keep both in sync).
+ * clfarm BVH builder: binned-SAH BVH2 over primitive boxes (all three axes,
+ * `bins` bins, leaf cost in packets of W primitives, depth capped by falling
+ * back to object-median splits), collapsed to an 8-wide BVH by the optimal
+ * SAH dynamic programme of Ylitie et al. 2017, and flattened into the two
+ * float32 buffers the device traverses (kernels/geometry/bvh_layout.cl
+ * documents the layout; keep both in sync).
  *
- *   build(triangles, spheres, packet_width, max_leaf, bins, max_depth)
+ *   build(triangles, spheres, packet_width, max_leaf, bins, max_depth, packet_cost)
  *     triangles: buffer of float32, n*9 values (v0 v1 v2 per triangle)
  *     spheres:   buffer of float32, m*4 values (cx cy cz r per sphere)
  *   returns a dict: nodes (bytearray, float32), prims (bytearray, float32),
@@ -393,6 +396,18 @@ static inline int dp_is_leaf(const Node2 *N, const Dp *dp, int32_t n) {
     return IS_LEAF2(&N[n]) || dp[n].split[1] == 1;
 }
 
+/* Write one wide node: SoA float rows of the child boxes, then the child refs. */
+static void write_node(float *nd, const Box *boxes, const int32_t *refs, int nc) {
+    for (int i = 0; i < WIDE; i++) {
+        for (int a = 0; a < 3; a++) {
+            nd[(2 * a) * WIDE + i] = i < nc ? boxes[i].lo[a] : 1.0f; /* empty: inverted, and masked by its ref */
+            nd[(2 * a + 1) * WIDE + i] = i < nc ? boxes[i].hi[a] : -1.0f;
+        }
+        nd[CHILD_OFFSET + i] = as_f32(refs[i]);
+        nd[CHILD_OFFSET + WIDE + i] = 0.0f;
+    }
+}
+
 /* Write the wide node of the BVH2 subtree n2 (decided internal); returns its index. */
 static int32_t collapse(Collapse *C, const Dp *dp, int32_t n2, int depth) {
     const Node2 *N = C->B->nodes;
@@ -412,27 +427,14 @@ static int32_t collapse(Collapse *C, const Dp *dp, int32_t n2, int depth) {
     if (!fbuf_grow(C->nodes, NODE_FLOATS)) { C->error = 1; return 0; }
     C->wide_nodes++;
     int32_t refs[WIDE];
+    Box boxes[WIDE];
     for (int i = 0; i < WIDE; i++) refs[i] = EMPTY_REF;
-    for (int i = 0; i < nc && !C->error; i++)
+    for (int i = 0; i < nc && !C->error; i++) {
         refs[i] = dp_is_leaf(N, dp, ch[i]) ? emit_leaf(C, &N[ch[i]]) : collapse(C, dp, ch[i], depth + 1);
-    if (C->error) return 0;
-    float *nd = C->nodes->p + idx * NODE_FLOATS; /* after recursion: the buffer may have moved */
-    for (int i = 0; i < WIDE; i++) {
-        if (i < nc) {
-            const Box *b = &N[ch[i]].box;
-            for (int a = 0; a < 3; a++) {
-                nd[(2 * a) * WIDE + i] = b->lo[a];
-                nd[(2 * a + 1) * WIDE + i] = b->hi[a];
-            }
-        } else {
-            for (int a = 0; a < 3; a++) {
-                nd[(2 * a) * WIDE + i] = 1.0f;  /* inverted box; the EMPTY ref masks it anyway */
-                nd[(2 * a + 1) * WIDE + i] = -1.0f;
-            }
-        }
-        nd[CHILD_OFFSET + i] = as_f32(refs[i]);
-        nd[CHILD_OFFSET + WIDE + i] = 0.0f;
+        boxes[i] = N[ch[i]].box;
     }
+    if (C->error) return 0;
+    write_node(C->nodes->p + idx * NODE_FLOATS, boxes, refs, nc); /* after recursion: the buffer may have moved */
     return (int32_t)idx;
 }
 
@@ -552,15 +554,9 @@ static PyObject *py_build(PyObject *self, PyObject *args, PyObject *kw) {
         depth_sph = B.depth_seen;
     }
     if (rc == 0 && both) {
-        float *nd = nodes.p;
-        for (int i = 0; i < WIDE; i++) {
-            for (int a = 0; a < 3; a++) {
-                nd[(2 * a) * WIDE + i] = i < 2 ? boxes[i].lo[a] : 1.0f;
-                nd[(2 * a + 1) * WIDE + i] = i < 2 ? boxes[i].hi[a] : -1.0f;
-            }
-            nd[CHILD_OFFSET + i] = as_f32(i < 2 ? roots[i] : EMPTY_REF);
-            nd[CHILD_OFFSET + WIDE + i] = 0.0f;
-        }
+        int32_t refs[WIDE];
+        for (int i = 0; i < WIDE; i++) refs[i] = i < 2 ? roots[i] : EMPTY_REF;
+        write_node(nodes.p, boxes, refs, 2);
         C.max_wide_depth += 1;
     }
     Py_END_ALLOW_THREADS
