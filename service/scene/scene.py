@@ -24,6 +24,7 @@ from .limits import DEFAULT_LIMITS, Limits, limits_of
 from .materials import Diffuse, Material
 from .shapes import Mesh, Shape, Sphere
 from .types import ContractModel
+from .volume import Volume
 
 DEFAULT_MATERIAL = "default"
 
@@ -36,6 +37,7 @@ class Scene(ContractModel):
     materials: dict[str, Material] = Field(default_factory=dict)
     shapes: list[Shape] = Field(default_factory=list)
     lights: list[Light] = Field(default_factory=list)
+    volume: Volume | None = Field(default=None, description="a density grid (drawn by the volume integrator)")
 
     @model_validator(mode="after")
     def _cross_checks(self, info: ValidationInfo) -> "Scene":
@@ -59,7 +61,11 @@ class Scene(ContractModel):
             errors.append((("lights",), "at most one environment light"))
         if len(self.lights) > limits.max_lights:
             errors.append((("lights",), f"{len(self.lights)} lights exceed the limit max_lights={limits.max_lights}"))
-        if not self.shapes and not self.lights:
+        if self.integrator.type == "volume" and self.volume is None:
+            errors.append((("volume",), "is required with integrator.type volume"))
+        if self.volume is not None and self.integrator.type != "volume":
+            errors.append((("volume",), f"the {self.integrator.type} integrator does not draw volumes; set integrator.type to volume"))
+        if not self.shapes and not self.lights and self.volume is None:
             errors.append(((), "the scene has no shapes and no lights"))
         if errors:
             raise SceneError([f"{loc[0]}: {msg}" if loc else msg for loc, msg in errors])
@@ -93,11 +99,19 @@ class Scene(ContractModel):
         return [light for light in self.lights if isinstance(light, PointLight)]
 
     def asset_refs(self) -> list[tuple[str, str]]:
-        """(path in the scene, sha256) of every asset the scene references."""
-        return [(f"shapes[{i}].asset", s.asset) for i, s in enumerate(self.shapes) if isinstance(s, Mesh) and s.asset]
+        """(path in the scene, sha256) of every asset the scene references (meshes, then the volume)."""
+        refs = [(f"shapes[{i}].asset", s.asset) for i, s in enumerate(self.shapes) if isinstance(s, Mesh) and s.asset]
+        if self.volume is not None and self.volume.asset:
+            refs.append(("volume.asset", self.volume.asset))
+        return refs
 
     def file_refs(self) -> list[tuple[int, str]]:
+        """(shape index, path) of every mesh the scene names by file (the volume's: `volume_file_ref`)."""
         return [(i, s.file) for i, s in enumerate(self.shapes) if isinstance(s, Mesh) and s.file]
+
+    def volume_file_ref(self) -> str | None:
+        """The path of the volume's grid file, if the volume names one."""
+        return self.volume.file if self.volume is not None else None
 
     def canonical_json(self) -> str:
         return json.dumps(self.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))

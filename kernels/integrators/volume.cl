@@ -1,0 +1,271 @@
+// Volume compositing: emission-absorption ray marching through a density grid.
+//
+// One work-item per (pixel, sample) of a tile pass, with the path tracer's
+// outputs (radiance + coverage, film position, AOVs), so the film is shared.
+// The notes' discretised volume rendering equation, front to back:
+//   the camera ray is cut into segments of length step (the last one shorter)
+//   from where it enters the grid's box to where it leaves it or meets an
+//   opaque surface; segment k (length len_k) is sampled once, at the fraction
+//   u of its length (u jittered per sample, or 1/2), where
+//     density  d = density_scale * trilinear(grid)
+//     (rgb, a) = transfer(d)
+//     alpha    = 1 - (1 - a)^(len_k / reference_step)      (opacity correction)
+//     C += (1 - A) alpha c,   A += (1 - A) alpha           (c = rgb, or shaded rgb)
+//   stopping once A >= termination (early ray termination).
+// Behind the volume: an opaque surface (coverage 1) shaded by its own emission
+// plus one light sample of next-event estimation (shadow ray against the
+// surfaces; the volume casts no shadows), or a headlight when the scene has no
+// lights; delta materials shade as diffuse of their albedo. A ray that meets
+// no surface adds the environment radiance and has coverage A.
+// AOVs: depth and normal where A first reaches 1/2 (gradient normal facing
+// the viewer), else the surface's; albedo = the composited unshaded colour.
+// Samples in 4^3-voxel blocks where the transfer function is 0 are skipped
+// (empty-space skipping; the image is the same, see grid_trilinear.cl).
+// out_aov1.w holds the number of segments marched, skipped ones included (the film replaces the w of
+// the AOV sums by the sample count, so it is free; bench/volume.py reads it).
+#include "integrators/scene_data.cl"
+#include "lights/light.cl"
+#include "camera/pinhole.cl"
+#include "sampling/sobol_owen.cl"
+#include "volumes/grid_trilinear.cl"
+#include "volumes/transfer_function.cl"
+
+#define VOLUME_DEPTH_OPACITY 0.5f
+#define VOLUME_MAX_SEGMENTS 140000
+
+typedef struct {
+    float ambient, kd, ks, exponent;
+    __global const float4* lights;   // per point light: (position, 0), (intensity rgb, 0)
+    int n_lights;
+} VolumeShade;
+
+// Blinn-Phong of colour rgb at world point x with normal n (facing v, the direction to the eye).
+inline float3 volume_shade(const VolumeShade* sh, float3 rgb, float3 x, float3 n, float3 v) {
+    float3 out = sh->ambient * rgb;
+    int headlight = sh->n_lights == 0;
+    int count = headlight ? 1 : sh->n_lights;
+    for (int i = 0; i < count; ++i) {
+        float3 l, E;
+        if (headlight) {
+            l = v;
+            E = (float3)(1.0f);
+        } else {
+            float3 dl = sh->lights[2 * i].xyz - x;
+            float d2 = dot(dl, dl);
+            if (d2 <= 0.0f) continue;
+            l = dl * rsqrt(d2);
+            E = sh->lights[2 * i + 1].xyz / d2;
+        }
+        float nl = dot(n, l);
+        if (nl <= 0.0f) continue;
+        float3 h = normalize(l + v);
+        float nh = dot(n, h);
+        float spec = nh > 0.0f ? vol_pow01(fmin(nh, 1.0f), sh->exponent) : 0.0f;
+        out += E * (sh->kd * nl * rgb + sh->ks * spec);
+    }
+    return out;
+}
+
+// World-space normal -grad(d), turned toward v; v itself where the gradient vanishes.
+inline float3 volume_normal(const VolumeGrid* g, float3 p, float4 a0, float4 a1, float4 a2, float3 v) {
+    float3 gv = grid_gradient(g, p);
+    // d_world(x) = d_voxel(A x + b): grad_world = A^T grad_voxel.
+    float3 gw = gv.x * a0.xyz + gv.y * a1.xyz + gv.z * a2.xyz;
+    float len2 = dot(gw, gw);
+    if (!(len2 > 0.0f)) return v;
+    float3 n = -gw * rsqrt(len2);
+    return dot(n, v) < 0.0f ? -n : n;
+}
+
+// Radiance leaving an opaque surface toward the eye (see the header).
+inline float3 surface_radiance(const SceneGeometry* geo, const SceneData* sd, const Ray* ray, const Surface* s,
+                               Sampler* smp, float3* albedo) {
+    float3 wo = -ray->d;
+    float3 L = surface_emission(sd, s, wo);
+    Material m = material_load(sd->materials, s->material);
+    *albedo = material_albedo(&m);
+    if (material_is_delta(&m)) {
+        m.type = MAT_DIFFUSE;
+        m.c0 = *albedo;
+        m.flags = MAT_FLAG_TWO_SIDED;
+    }
+    int front = dot(s->ng, wo) > 0.0f;
+    if (!front && !(m.flags & MAT_FLAG_TWO_SIDED)) return L;
+    float3 ng = front ? s->ng : -s->ng;
+    float3 ns = front ? s->ns : -s->ns;
+    if (dot(ns, wo) <= 0.0f) ns = ng;
+    if (sd->n_lights == 0) {
+        // Headlight: irradiance pi from the eye, so a white diffuse surface facing it is 1.
+        return L + *albedo * dot(ns, wo);
+    }
+    float3 tt, tb;
+    onb_from_normal(ns, &tt, &tb);
+    float3 wo_l = to_local(wo, tt, tb, ns);
+    float4 u1d = sampler_next_4x1d(smp);
+    float2 u2 = sampler_next_2d(smp);
+    LightSample ls;
+    if (light_sample(sd, s->p, u1d.x, u2, &ls) && ls.pdf > 0.0f) {
+        float3 wi_l = to_local(ls.wi, tt, tb, ns);
+        if (wi_l.z > 0.0f && dot(ls.wi, ng) > 0.0f) {
+            float3 f = bsdf_eval(&m, wo_l, wi_l);
+            if (any(f > 0.0f)) {
+                Ray shadow;
+                shadow.o = offset_origin(s->p, ng, ls.wi);
+                if (ls.dist >= RAY_TMAX_F) {
+                    shadow.d = ls.wi;
+                    shadow.tmax = RAY_TMAX_F;
+                } else {
+                    shadow.d = (s->p + ls.wi * ls.dist) - shadow.o;
+                    shadow.tmax = 1.0f - 1.0e-4f;
+                }
+                if (!scene_occluded(geo, &shadow)) L += f * ls.Le / ls.pdf;
+            }
+        }
+    }
+    return L;
+}
+
+__kernel void volume_render(
+    GEOMETRY_PARAMS,
+    SCENE_DATA_PARAMS,
+    float4 cam_origin, float4 cam_right, float4 cam_up, float4 cam_forward,
+    int film_w, int film_h,
+    int tile_x0, int tile_y0, int tile_w, int tile_h,
+    int sample0, int n_samples,
+    uint seed, int jitter,
+    __global const float* restrict grid_data, int4 grid_dims,
+    float4 w2v0, float4 w2v1, float4 w2v2,        // world -> voxel-centre coordinates, rows of [A | b]
+    __global const float4* restrict tf_table, int tf_n, float tf_d0, float tf_scale,
+    float density_scale, float step, float inv_reference_step, float termination,
+    int shading, float4 shade_params,             // ambient, kd, ks, exponent
+    __global const float4* restrict vlights, int n_vlights,
+    __global const uchar* restrict occ_data, int4 occ_dims, int skip_empty,
+    __global float4* restrict out_radiance,       // rgb, coverage
+    __global float2* restrict out_film,           // film position in pixels
+    __global float4* restrict out_aov0,           // depth, normal xyz
+    __global float4* restrict out_aov1)           // albedo rgb, segments marched
+{
+    int gid = get_global_id(0);
+    int tile_pixels = tile_w * tile_h;
+    if (gid >= tile_pixels * n_samples) return;
+    GEOMETRY_INIT(geo);
+    SCENE_DATA_INIT(sd);
+
+    int s_local = gid / tile_pixels;
+    int p_local = gid - s_local * tile_pixels;
+    int px = tile_x0 + p_local % tile_w;
+    int py = tile_y0 + p_local / tile_w;
+    uint sample_index = (uint)(sample0 + s_local);
+
+    // Dimensions: 0-1 film position, 2 first-step offset, 3-5 the surface's light sample.
+    Sampler smp = sampler_start(seed, (uint)(py * film_w + px), sample_index, 0u);
+    float2 film = (float2)((float)px, (float)py);
+    film += jitter ? sampler_next_2d(&smp) : (float2)(0.5f);
+    float u_offset = jitter ? sampler_next_1d(&smp) : 0.5f;
+    smp.dim = 3u;
+    Camera cam = camera_make(cam_origin, cam_right, cam_up, cam_forward, film_w, film_h);
+    Ray ray = camera_ray(&cam, film);
+    float inv_fwd = rsqrt(dot(cam.forward, cam.forward));
+    float depth_scale = dot(ray.d, cam.forward) * inv_fwd;   // distance along the ray -> depth
+    float3 v = -ray.d;
+
+    Hit hit;
+    int surface = scene_intersect(&geo, &ray, &hit);
+    float t_end = surface ? hit.t : RAY_TMAX_F;
+
+    VolumeGrid g = grid_make(grid_data, grid_dims);
+    TransferTable tf;
+    tf.table = tf_table; tf.n = tf_n; tf.d0 = tf_d0; tf.scale = tf_scale;
+    VolumeShade sh;
+    sh.ambient = shade_params.x; sh.kd = shade_params.y; sh.ks = shade_params.z; sh.exponent = shade_params.w;
+    sh.lights = vlights; sh.n_lights = n_vlights;
+    Occupancy occ;
+    occ.occ = occ_data; occ.bnx = occ_dims.x; occ.bny = occ_dims.y; occ.bnz = occ_dims.z;
+
+    // The ray in voxel-centre coordinates: t stays the world distance along it.
+    float3 ov = (float3)(dot(w2v0.xyz, ray.o) + w2v0.w, dot(w2v1.xyz, ray.o) + w2v1.w, dot(w2v2.xyz, ray.o) + w2v2.w);
+    float3 dv = (float3)(dot(w2v0.xyz, ray.d), dot(w2v1.xyz, ray.d), dot(w2v2.xyz, ray.d));
+    float3 lo = (float3)(-0.5f);
+    float3 hi = (float3)((float)grid_dims.x - 0.5f, (float)grid_dims.y - 0.5f, (float)grid_dims.z - 0.5f);
+
+    float3 C = (float3)(0.0f);
+    float3 albedo = (float3)(0.0f);
+    float A = 0.0f;
+    float4 aov0 = (float4)(0.0f);
+    int depth_set = 0;
+    int marched = 0;
+    float t0, t1;
+    if (box_span(ov, dv, lo, hi, &t0, &t1)) {
+        t0 = fmax(t0, 0.0f);
+        t1 = fmin(t1, t_end);
+        if (t1 > t0) {
+            float span = (t1 - t0) / step;
+            int n_seg = (int)span;
+            if ((float)n_seg < span) n_seg += 1;
+            if (n_seg > VOLUME_MAX_SEGMENTS) n_seg = VOLUME_MAX_SEGMENTS;
+            float r_full = step * inv_reference_step;
+            float3 inv_dv = (float3)(1.0f / (fabs(dv.x) > 1e-30f ? dv.x : 1e-30f),
+                                     1.0f / (fabs(dv.y) > 1e-30f ? dv.y : 1e-30f),
+                                     1.0f / (fabs(dv.z) > 1e-30f ? dv.z : 1e-30f));
+            int k = 0;
+            while (k < n_seg) {
+                float ts = t0 + (float)k * step;
+                float len = fmin(step, t1 - ts);
+                float t = ts + u_offset * len;
+                float3 p = ov + t * dv;
+                int3 blk;
+                if (skip_empty && !block_occupied(&g, &occ, p, &blk)) {
+                    // Jump to (at most one step before) the sample that leaves the block; the
+                    // landing sample is checked again, so rounding can never skip a visible one.
+                    float ahead = (block_exit(&occ, blk, ov, inv_dv) - t0) / step - u_offset;
+                    int next = ahead < (float)n_seg ? (int)ahead : n_seg;
+                    k = next > k ? next : k + 1;
+                    continue;
+                }
+                ++k;
+                float d = density_scale * grid_trilinear(&g, p);
+                float4 c = transfer_lookup(&tf, d);
+                if (c.w <= 0.0f) continue;
+                float alpha = opacity_correct(c.w, len < step ? len * inv_reference_step : r_full);
+                float3 rgb = c.xyz;
+                float3 col = rgb;
+                float3 n = (float3)(0.0f);
+                int need_normal = !depth_set && A + (1.0f - A) * alpha >= VOLUME_DEPTH_OPACITY;
+                if (shading || need_normal) n = volume_normal(&g, p, w2v0, w2v1, w2v2, v);
+                if (shading) col = volume_shade(&sh, rgb, ray.o + t * ray.d, n, v);
+                float w = (1.0f - A) * alpha;
+                C += w * col;
+                albedo += w * rgb;
+                A += w;
+                if (need_normal) {
+                    aov0 = (float4)(t * depth_scale, n);
+                    depth_set = 1;
+                }
+                if (A >= termination) break;
+            }
+            marched = k;
+        }
+    }
+
+    int terminated = A >= termination;
+    float coverage = A;
+    if (surface) {
+        coverage = 1.0f;
+        Surface s = surface_at(&sd, &ray, &hit);
+        if (!depth_set) aov0 = (float4)(hit.t * depth_scale, s.ns);
+        if (!terminated) {
+            float3 a_s;
+            float3 Ls = surface_radiance(&geo, &sd, &ray, &s, &smp, &a_s);
+            C += (1.0f - A) * Ls;
+            albedo += (1.0f - A) * a_s;
+        }
+    } else if (!terminated) {
+        C += (1.0f - A) * environment_radiance(&sd);
+    }
+
+    if (!all(isfinite(C))) C = (float3)(0.0f);
+    out_radiance[gid] = (float4)(C, coverage);
+    out_film[gid] = film;
+    out_aov0[gid] = aov0;
+    out_aov1[gid] = (float4)(albedo, (float)marched);
+}
