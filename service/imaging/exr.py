@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..imagefiles import write_image
 from .assemble import Image
 
 COLOR_CHANNELS = ("R", "G", "B", "A")
@@ -68,16 +69,7 @@ def write_exr(path: str | os.PathLike, image: Image, metadata: dict, half: bool 
             spec.attribute(key, int(value))
         else:
             spec.attribute(key, value)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.exr")
-    out = oiio.ImageOutput.create(str(tmp))
-    if out is None or not out.open(str(tmp), spec):
-        raise OSError(f"cannot write {path}: {oiio.geterror()}")
-    ok = out.write_image(px)
-    out.close()
-    if not ok:
-        tmp.unlink(missing_ok=True)
-        raise OSError(f"cannot write {path}: {oiio.geterror()}")
-    os.replace(tmp, path)
+    write_image(path, spec, px)
 
 
 def read_exr(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:

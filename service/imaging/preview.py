@@ -9,10 +9,10 @@ tiles are done.
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 import numpy as np
 
+from ..imagefiles import image_bytes, write_image
 from .assemble import Image
 
 
@@ -35,30 +35,11 @@ def tonemap(image: Image, exposure: float = 0.0) -> np.ndarray:
 
 
 def png_bytes(image: Image, exposure: float = 0.0) -> bytes:
-    import tempfile
-
-    fd, tmp = tempfile.mkstemp(suffix=".png")
-    os.close(fd)
-    try:
-        write_png(tmp, image, exposure)
-        return Path(tmp).read_bytes()
-    finally:
-        os.unlink(tmp)
+    return image_bytes(lambda path: write_png(path, image, exposure), ".png")
 
 
 def write_png(path: str | os.PathLike, image: Image, exposure: float = 0.0) -> None:
     import OpenImageIO as oiio
 
-    path = Path(path)
     px = tonemap(image, exposure)
-    spec = oiio.ImageSpec(px.shape[1], px.shape[0], 3, oiio.UINT8)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.png")
-    out = oiio.ImageOutput.create(str(tmp))
-    if out is None or not out.open(str(tmp), spec):
-        raise OSError(f"cannot write {path}: {oiio.geterror()}")
-    ok = out.write_image(px)
-    out.close()
-    if not ok:
-        tmp.unlink(missing_ok=True)
-        raise OSError(f"cannot write {path}: {oiio.geterror()}")
-    os.replace(tmp, path)
+    write_image(path, oiio.ImageSpec(px.shape[1], px.shape[0], 3, oiio.UINT8), px)

@@ -16,11 +16,11 @@ Channels are read back by name (EXR stores them sorted).
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..imagefiles import bytes_to_file, image_bytes, write_image
 from ..scene.tiles import Tile
 
 COLOR = ("R", "G", "B", "A")
@@ -78,23 +78,10 @@ class TileResult:
             **self.attributes,
         }.items():
             spec.attribute(k, v)
-        out = oiio.ImageOutput.create(str(path))
-        if out is None or not out.open(str(path), spec):
-            raise OSError(f"cannot write tile EXR {path}: {oiio.geterror()}")
-        ok = out.write_image(px)
-        out.close()
-        if not ok:
-            raise OSError(f"cannot write tile EXR {path}: {oiio.geterror()}")
+        write_image(path, spec, px)
 
     def to_exr_bytes(self, full_width: int, full_height: int) -> bytes:
-        fd, tmp = tempfile.mkstemp(suffix=".exr")
-        os.close(fd)
-        try:
-            self.write_exr(tmp, full_width, full_height)
-            with open(tmp, "rb") as f:
-                return f.read()
-        finally:
-            os.unlink(tmp)
+        return image_bytes(lambda path: self.write_exr(path, full_width, full_height), ".exr")
 
     @classmethod
     def read_exr(cls, path: str | os.PathLike) -> "TileResult":
@@ -141,10 +128,4 @@ class TileResult:
 
     @classmethod
     def from_exr_bytes(cls, data: bytes) -> "TileResult":
-        fd, tmp = tempfile.mkstemp(suffix=".exr")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
-            return cls.read_exr(tmp)
-        finally:
-            os.unlink(tmp)
+        return bytes_to_file(data, cls.read_exr, ".exr")

@@ -1,0 +1,55 @@
+"""Writing image files with OpenImageIO: always atomically, and to bytes.
+
+`write_image` writes to a temporary file in the target's folder and renames
+it over the target, so a reader never sees half a file (the storage
+directory's invariant). `image_bytes` runs a writer into a temporary file and
+returns its bytes (OpenImageIO's Python binding has no in-memory output).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+
+def write_image(path: str | os.PathLike, spec, pixels: np.ndarray) -> None:
+    """Write `pixels` with the OpenImageIO ImageSpec `spec`, atomically."""
+    import OpenImageIO as oiio
+
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
+    out = oiio.ImageOutput.create(str(tmp))
+    if out is None or not out.open(str(tmp), spec):
+        raise OSError(f"cannot write {path}: {oiio.geterror()}")
+    ok = out.write_image(pixels)
+    out.close()
+    if not ok:
+        tmp.unlink(missing_ok=True)
+        raise OSError(f"cannot write {path}: {oiio.geterror()}")
+    os.replace(tmp, path)
+
+
+def image_bytes(write: Callable[[str], None], suffix: str) -> bytes:
+    """The bytes `write(path)` puts in a file (suffix chooses the format)."""
+    fd, tmp = tempfile.mkstemp(suffix=suffix)
+    os.close(fd)
+    try:
+        write(tmp)
+        return Path(tmp).read_bytes()
+    finally:
+        os.unlink(tmp)
+
+
+def bytes_to_file(data: bytes, read: Callable[[str], object], suffix: str):
+    """`read(path)` of a temporary file holding `data`."""
+    fd, tmp = tempfile.mkstemp(suffix=suffix)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        return read(tmp)
+    finally:
+        os.unlink(tmp)
