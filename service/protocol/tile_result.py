@@ -69,7 +69,9 @@ class TileResult:
         spec.channelnames = CHANNELS
         spec.x, spec.y = self.region.x0, self.region.y0
         spec.full_x, spec.full_y, spec.full_width, spec.full_height = 0, 0, full_width, full_height
-        spec.attribute("compression", "zip")
+        # Tiles are transient (the final EXR is zip-compressed); uncompressed they encode
+        # 2.5-4x faster (0.85 vs 2-3.4 ms for a 36x36 tile) and float sums barely compress.
+        spec.attribute("compression", "none")
         for k, v in {
             "clfarm:tile": self.tile.index,
             "clfarm:tile_window": f"{self.tile.x0} {self.tile.y0} {self.tile.x1} {self.tile.y1}",
