@@ -24,6 +24,10 @@ services:
       CLFARM_REDIS_URL: redis://redis:6379/0
       CLFARM_DATA: /var/lib/clfarm
       CLFARM_LEASE_SECONDS: "30"
+      # Set both in the environment (or an .env file) to require tokens: clients use
+      # CLFARM_TOKEN, workers CLFARM_WORKER_TOKEN. Empty: no tokens (a private network).
+      CLFARM_TOKEN: ${CLFARM_TOKEN:-}
+      CLFARM_WORKER_TOKEN: ${CLFARM_WORKER_TOKEN:-}
     volumes:
       - farm-data:/var/lib/clfarm
     ports:
@@ -32,7 +36,7 @@ services:
       redis:
         condition: service_healthy
     healthcheck:
-      test: ["CMD", "python", "-c", "import sys, urllib.request; sys.exit(urllib.request.urlopen('http://127.0.0.1:8000/readyz', timeout=3).status != 200)"]
+      test: ["CMD", "python", "-c", "import os, sys, urllib.request as u; t = os.environ.get('CLFARM_WORKER_TOKEN') or os.environ.get('CLFARM_TOKEN'); r = u.Request('http://127.0.0.1:8000/readyz', headers={'Authorization': 'Bearer ' + t} if t else {}); sys.exit(u.urlopen(r, timeout=3).status != 200)"]
       interval: 5s
       timeout: 5s
       retries: 20
@@ -45,6 +49,7 @@ services:
       CLFARM_REDIS_URL: redis://redis:6379/0
       CLFARM_URL: http://api:8000
       CLFARM_LEASE_SECONDS: "30"
+      CLFARM_WORKER_TOKEN: ${CLFARM_WORKER_TOKEN:-}
       POCL_CACHE_DIR: /var/cache/clfarm/pocl
       CLFARM_ASSET_CACHE_DIR: /var/cache/clfarm/assets
     volumes:

@@ -11,6 +11,8 @@ paths:
       - assets
       summary: Upload Asset
       operationId: upload_asset_v1_assets_post
+      security:
+      - clientToken: []
       parameters:
       - name: sha256
         in: query
@@ -42,6 +44,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
           description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
         '411':
           content:
             application/json:
@@ -79,6 +87,9 @@ paths:
       - assets
       summary: Get Asset
       operationId: get_asset_v1_assets__sha256__get
+      security:
+      - clientToken: []
+      - workerToken: []
       parameters:
       - name: sha256
         in: path
@@ -100,6 +111,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
           description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
         '404':
           content:
             application/json:
@@ -117,6 +134,9 @@ paths:
       - assets
       summary: Head Asset
       operationId: head_asset_v1_assets__sha256__head
+      security:
+      - clientToken: []
+      - workerToken: []
       parameters:
       - name: sha256
         in: path
@@ -139,6 +159,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
           description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
         '404':
           content:
             application/json:
@@ -157,6 +183,8 @@ paths:
       - jobs
       summary: Submit Job
       operationId: submit_job_v1_jobs_post
+      security:
+      - clientToken: []
       parameters:
       - name: priority
         in: query
@@ -201,6 +229,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
           description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
         '409':
           content:
             application/json:
@@ -219,6 +253,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
           description: Unprocessable Entity
+        '429':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Too Many Requests
         '503':
           content:
             application/json:
@@ -237,6 +277,9 @@ paths:
       - jobs
       summary: List Jobs
       operationId: list_jobs_v1_jobs_get
+      security:
+      - clientToken: []
+      - sessionCookie: []
       parameters:
       - name: status
         in: query
@@ -281,6 +324,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
           description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
         '422':
           content:
             application/json:
@@ -299,6 +348,9 @@ paths:
       - jobs
       summary: Get Job
       operationId: get_job_v1_jobs__job_id__get
+      security:
+      - clientToken: []
+      - sessionCookie: []
       parameters:
       - name: job_id
         in: path
@@ -322,6 +374,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
           description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
         '404':
           content:
             application/json:
@@ -345,6 +403,8 @@ paths:
       - jobs
       summary: Delete Job
       operationId: delete_job_v1_jobs__job_id__delete
+      security:
+      - clientToken: []
       parameters:
       - name: job_id
         in: path
@@ -364,6 +424,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
           description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
         '404':
           content:
             application/json:
@@ -388,53 +454,14 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
           description: Service Unavailable
-  /v1/jobs/{job_id}/scene:
-    get:
-      tags:
-      - jobs
-      summary: Get Scene
-      operationId: get_scene_v1_jobs__job_id__scene_get
-      parameters:
-      - name: job_id
-        in: path
-        required: true
-        schema:
-          type: string
-          pattern: ^[0-9a-z]{6,32}$
-          description: job id
-          title: Job Id
-        description: job id
-      responses:
-        '200':
-          description: Successful Response
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/Scene'
-        '401':
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ErrorBody'
-          description: Unauthorized
-        '404':
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ErrorBody'
-          description: Not Found
-        '422':
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ErrorBody'
-          description: Unprocessable Entity
   /v1/jobs/{job_id}/cancel:
     post:
       tags:
       - jobs
       summary: Cancel Job
       operationId: cancel_job_v1_jobs__job_id__cancel_post
+      security:
+      - clientToken: []
       parameters:
       - name: job_id
         in: path
@@ -458,6 +485,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
           description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
         '404':
           content:
             application/json:
@@ -488,6 +521,8 @@ paths:
       - jobs
       summary: Retry Job
       operationId: retry_job_v1_jobs__job_id__retry_post
+      security:
+      - clientToken: []
       parameters:
       - name: job_id
         in: path
@@ -511,6 +546,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
           description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
         '404':
           content:
             application/json:
@@ -541,6 +582,9 @@ paths:
       - results
       summary: Get Image
       operationId: get_image_v1_jobs__job_id__image_exr_get
+      security:
+      - clientToken: []
+      - sessionCookie: []
       parameters:
       - name: job_id
         in: path
@@ -565,6 +609,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
           description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
         '404':
           content:
             application/json:
@@ -589,6 +639,9 @@ paths:
       - results
       summary: Get Preview
       operationId: get_preview_v1_jobs__job_id__preview_png_get
+      security:
+      - clientToken: []
+      - sessionCookie: []
       parameters:
       - name: job_id
         in: path
@@ -612,6 +665,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
           description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
         '404':
           content:
             application/json:
@@ -636,6 +695,9 @@ paths:
       - results
       summary: Get Tile
       operationId: get_tile_v1_jobs__job_id__tiles__tile__exr_get
+      security:
+      - clientToken: []
+      - sessionCookie: []
       parameters:
       - name: job_id
         in: path
@@ -669,6 +731,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
           description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
         '404':
           content:
             application/json:
@@ -692,6 +760,8 @@ paths:
       - results
       summary: Put Tile
       operationId: put_tile_v1_jobs__job_id__tiles__tile__exr_put
+      security:
+      - workerToken: []
       parameters:
       - name: job_id
         in: path
@@ -743,6 +813,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
           description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
         '404':
           content:
             application/json:
@@ -786,12 +862,218 @@ paths:
             schema:
               type: string
               format: binary
+  /v1/jobs/{job_id}/photons/{pass_index}/{chunk}.npy:
+    put:
+      tags:
+      - photons
+      summary: Put Photons
+      operationId: put_photons_v1_jobs__job_id__photons__pass_index___chunk__npy_put
+      security:
+      - workerToken: []
+      parameters:
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-z]{6,32}$
+          description: job id
+          title: Job Id
+        description: job id
+      - name: pass_index
+        in: path
+        required: true
+        schema:
+          type: integer
+          maximum: 1023
+          minimum: 0
+          description: photon pass (0-based)
+          title: Pass Index
+        description: photon pass (0-based)
+      - name: chunk
+        in: path
+        required: true
+        schema:
+          type: integer
+          maximum: 4095
+          minimum: 0
+          description: photon task of the pass (0-based chunk)
+          title: Chunk
+        description: photon task of the pass (0-based chunk)
+      - name: fence
+        in: query
+        required: true
+        schema:
+          type: integer
+          minimum: 1
+          description: the fence token the claim returned
+          title: Fence
+        description: the fence token the claim returned
+      - name: worker
+        in: query
+        required: true
+        schema:
+          type: string
+          minLength: 1
+          maxLength: 200
+          description: the uploading worker's id
+          title: Worker
+        description: the uploading worker's id
+      - name: seconds
+        in: query
+        required: false
+        schema:
+          type: number
+          maximum: 10000000.0
+          minimum: 0.0
+          description: trace time on the worker
+          default: 0.0
+          title: Seconds
+        description: trace time on the worker
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/UploadOutcome'
+        '401':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '409':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Conflict
+        '410':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Gone
+        '413':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Request Entity Too Large
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+        '503':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Service Unavailable
+      requestBody:
+        required: true
+        content:
+          application/octet-stream:
+            schema:
+              type: string
+              format: binary
+  /v1/jobs/{job_id}/photons/{pass_index}.npy:
+    get:
+      tags:
+      - photons
+      summary: Get Photon Pass
+      operationId: get_photon_pass_v1_jobs__job_id__photons__pass_index__npy_get
+      security:
+      - clientToken: []
+      - workerToken: []
+      parameters:
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-z]{6,32}$
+          description: job id
+          title: Job Id
+        description: job id
+      - name: pass_index
+        in: path
+        required: true
+        schema:
+          type: integer
+          maximum: 1023
+          minimum: 0
+          description: photon pass (0-based)
+          title: Pass Index
+        description: photon pass (0-based)
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/octet-stream:
+              schema:
+                type: string
+                format: binary
+        '401':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '409':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Conflict
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+        '503':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Service Unavailable
   /v1/jobs/{job_id}/events:
     get:
       tags:
       - events
       summary: Job Event Stream
       operationId: job_event_stream_v1_jobs__job_id__events_get
+      security:
+      - clientToken: []
+      - sessionCookie: []
       parameters:
       - name: job_id
         in: path
@@ -824,6 +1106,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
           description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
         '404':
           content:
             application/json:
@@ -864,12 +1152,21 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
+        '403':
+          description: Forbidden
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
         '503':
           description: Service Unavailable
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
+      security:
+      - clientToken: []
+      - sessionCookie: []
   /healthz:
     get:
       tags:
@@ -902,6 +1199,21 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/Health'
+        '401':
+          description: Unauthorized
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '403':
+          description: Forbidden
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+      security:
+      - clientToken: []
+      - workerToken: []
   /metrics:
     get:
       tags:
@@ -913,6 +1225,120 @@ paths:
           description: Successful Response
           content:
             text/plain: {}
+        '401':
+          description: Unauthorized
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '403':
+          description: Forbidden
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+      security:
+      - clientToken: []
+      - sessionCookie: []
+  /v1/jobs/{job_id}/scene:
+    get:
+      tags:
+      - jobs
+      summary: Get Scene
+      operationId: get_scene_v1_jobs__job_id__scene_get
+      security:
+      - clientToken: []
+      - workerToken: []
+      parameters:
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-z]{6,32}$
+          description: job id
+          title: Job Id
+        description: job id
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Scene'
+        '401':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+  /v1/session:
+    post:
+      tags:
+      - session
+      summary: Open Session
+      operationId: open_session_v1_session_post
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Session'
+        '401':
+          description: Unauthorized
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '403':
+          description: Forbidden
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+      security:
+      - clientToken: []
+    delete:
+      tags:
+      - session
+      summary: Close Session
+      operationId: close_session_v1_session_delete
+      responses:
+        '204':
+          description: Successful Response
+        '401':
+          description: Unauthorized
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '403':
+          description: Forbidden
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+      security:
+      - clientToken: []
 components:
   schemas:
     AssetInfo:
@@ -1006,6 +1432,17 @@ components:
           title: Tile Size
         counts:
           $ref: '#/components/schemas/TileCounts'
+        stage:
+          anyOf:
+          - $ref: '#/components/schemas/JobStage'
+          - type: 'null'
+          description: 'photons: the photon pass runs and the gather tiles wait; gather: the tiles of a photon job; tiles:
+            any other job'
+        photon_counts:
+          anyOf:
+          - $ref: '#/components/schemas/TileCounts'
+          - type: 'null'
+          description: photon tasks by state (photon jobs only)
         created_at:
           type: number
           title: Created At
@@ -1070,6 +1507,14 @@ components:
             type: array
           - type: 'null'
           title: Tiles
+        photon_tasks:
+          anyOf:
+          - items:
+              $ref: '#/components/schemas/PhotonTaskInfo'
+            type: array
+          - type: 'null'
+          title: Photon Tasks
+          description: 'photon jobs: passes x photon_tasks tasks, pass-major (task = pass * photon_tasks + chunk)'
       type: object
       required:
       - id
@@ -1101,6 +1546,13 @@ components:
       required:
       - jobs
       title: JobList
+    JobStage:
+      type: string
+      enum:
+      - photons
+      - gather
+      - tiles
+      title: JobStage
     JobState:
       type: string
       enum:
@@ -1111,6 +1563,79 @@ components:
       - failed
       - cancelled
       title: JobState
+    PhotonTaskInfo:
+      properties:
+        index:
+          type: integer
+          title: Index
+        state:
+          $ref: '#/components/schemas/TileState'
+        attempts:
+          type: integer
+          title: Attempts
+          default: 0
+        worker:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Worker
+        error:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Error
+        seconds:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Seconds
+          description: render time on the worker
+        started_at:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Started At
+        finished_at:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Finished At
+        progress:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Progress
+          description: fraction of the samples done, while rendering
+        pass_index:
+          type: integer
+          title: Pass Index
+        chunk:
+          type: integer
+          title: Chunk
+      type: object
+      required:
+      - index
+      - state
+      - pass_index
+      - chunk
+      title: PhotonTaskInfo
+      description: 'A photon task: photons [first, first + count) of pass ``pass_index``, the ``chunk``-th of the pass.'
+    Session:
+      properties:
+        auth:
+          type: boolean
+          title: Auth
+          description: 'false on a farm without tokens: nothing to remember, no cookie set'
+        expires_at:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Expires At
+          description: when the cookie lapses (epoch seconds)
+      type: object
+      required:
+      - auth
+      title: Session
     SubmitResult:
       properties:
         id:
@@ -1121,6 +1646,11 @@ components:
         tiles:
           type: integer
           title: Tiles
+        photon_tasks:
+          type: integer
+          title: Photon Tasks
+          description: photon tasks that run before the tiles (photon jobs)
+          default: 0
         created:
           type: boolean
           title: Created
@@ -1137,6 +1667,10 @@ components:
         total:
           type: integer
           title: Total
+        waiting:
+          type: integer
+          title: Waiting
+          default: 0
         queued:
           type: integer
           title: Queued
@@ -1212,6 +1746,7 @@ components:
     TileState:
       type: string
       enum:
+      - waiting
       - queued
       - rendering
       - done
@@ -2887,3 +3422,17 @@ components:
       - film
       title: Scene
       type: object
+  securitySchemes:
+    clientToken:
+      type: http
+      description: 'CLFARM_TOKEN: submit, read, cancel'
+      scheme: bearer
+    sessionCookie:
+      type: apiKey
+      description: set by POST /v1/session (the dashboard); authorizes GET and HEAD only
+      in: cookie
+      name: clfarm_session
+    workerToken:
+      type: http
+      description: 'CLFARM_WORKER_TOKEN: upload tile results'
+      scheme: bearer

@@ -111,25 +111,45 @@ def _submit(settings: Settings, client, scene_path: Path, priority: int, spp: in
 def _watch(client, job_id: str, quiet: bool = False) -> dict:
     """Follow the job's events with a tile progress bar; returns the final job."""
     with Progress(
-        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("tiles"),
+        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[unit]}"),
         TimeElapsedColumn(), console=console, transient=False, disable=quiet,
     ) as bar:
-        task = bar.add_task(f"{job_id} queued", total=None)
+        task = bar.add_task(f"{job_id} queued", total=None, unit="tiles")
+        photons = None  # a second bar for the photon pass of a photon job
+
+        def photon_bar(done: int, total: int) -> None:
+            nonlocal photons
+            if photons is None:
+                photons = bar.add_task(f"{job_id} photon pass", total=total, unit="photon tasks")
+            bar.update(photons, total=total, completed=done)
+
         for kind, data in client.events(job_id):
             if kind == "snapshot":
                 bar.update(task, total=data["counts"]["total"], completed=data["counts"]["done"],
-                           description=f"{job_id} {data['state']}")
+                           description=f"{job_id} {data['state']}" + (f" ({data['stage']})" if data.get("stage") else ""))
+                if data.get("photon_counts"):
+                    photon_bar(data["photon_counts"]["done"], data["photon_counts"]["total"])
             elif kind == "progress":
                 bar.update(task, total=data["total"], completed=data["done"])
+            elif kind == "photon" and data.get("state") == "done":
+                photon_bar(data["done"], data["total"])
+            elif kind == "stage":
+                bar.update(task, description=f"{job_id} {data['stage']}")
+                if not quiet and data["stage"] == "gather":
+                    bar.console.print("photon pass done: the gather tiles start", highlight=False)
             elif kind == "state":
                 bar.update(task, description=f"{job_id} {data['state']}")
             elif kind == "error" and not quiet:
-                where = f"tile {data['tile']} on {data.get('worker')}: " if "tile" in data else ""
+                where = f"{_task_name(data)} on {data.get('worker')}: " if "tile" in data or "task" in data else ""
                 bar.console.print(f"[yellow]{where}{data.get('message')}[/]", highlight=False)
             elif kind == "takeover" and not quiet:
-                bar.console.print(f"[yellow]tile {data['tile']}: {data.get('previous')} went silent; "
+                bar.console.print(f"[yellow]{_task_name(data)}: {data.get('previous')} went silent; "
                                   f"taken over by {data['worker']}[/]", highlight=False)
     return client.job(job_id)
+
+
+def _task_name(event: dict) -> str:
+    return f"tile {event['tile']}" if "tile" in event else f"{event.get('kind', 'task')} task {event.get('task')}"
 
 
 def _report_end(job: dict) -> int:
@@ -187,10 +207,22 @@ def status(
             out.print_json(json.dumps(j))
             return
         c = j["counts"]
-        out.print(f"[bold]{j['id']}[/] {j['name']}: [bold]{j['state']}[/]  priority {j['priority']}  "
-                  f"tiles {c['done']}/{c['total']} done, {c['rendering']} rendering, {c['queued']} queued, {c['failed']} failed")
+        stage = f"  stage {j['stage']}" if j.get("stage") else ""
+        waiting = f", {c['waiting']} waiting" if c.get("waiting") else ""
+        out.print(f"[bold]{j['id']}[/] {j['name']}: [bold]{j['state']}[/]  priority {j['priority']}{stage}  "
+                  f"tiles {c['done']}/{c['total']} done, {c['rendering']} rendering, {c['queued']} queued{waiting}, "
+                  f"{c['failed']} failed", highlight=False)
+        pc = j.get("photon_counts")
+        if pc:
+            out.print(f"  photon tasks {pc['done']}/{pc['total']} done, {pc['rendering']} rendering, {pc['queued']} queued, "
+                      f"{pc['failed']} failed", highlight=False)
         if j.get("error"):
             out.print(f"[red]error:[/] {j['error']}", highlight=False)
+        for t in j.get("photon_tasks") or []:
+            if t["state"] in ("rendering", "failed") or t.get("error"):
+                out.print(f"  photon task {t['index']} (pass {t['pass_index']} chunk {t['chunk']}): {t['state']} "
+                          f"attempts {t['attempts']} worker {t.get('worker')}"
+                          + (f" error: {t['error']}" if t.get("error") else ""), highlight=False)
         for t in j.get("tiles") or []:
             if t["state"] in ("rendering", "failed") or t.get("error"):
                 out.print(f"  tile {t['index']}: {t['state']} attempts {t['attempts']} worker {t.get('worker')}"
@@ -298,6 +330,9 @@ def up(
         raise typer.Exit(EXIT_UNREACHABLE)
     console.print(f"farm up: API {farm.url}  Redis {farm.redis_url}  {len(farm.workers)} worker(s)  data {farm.data}")
     console.print(f"  export CLFARM_URL={farm.url}    logs in {farm.logs}    Ctrl-C stops everything")
+    console.print(f"  dashboard {farm.url}/" + ("  (sign in with the client token, CLFARM_TOKEN)" if settings.token else ""))
+    farm.start_supervisor(on_restart=lambda i, code: console.print(
+        f"[yellow]worker {i} exited with {code}; restarted it[/] (see {farm.logs / f'worker{i}.log'})", highlight=False))
     try:
         while True:
             time.sleep(0.5)
@@ -383,6 +418,7 @@ def render(
         except Exception as e:
             console.print(f"[red]the temporary farm did not start:[/] {e}", highlight=False)
             raise typer.Exit(EXIT_UNREACHABLE)
+        farm.start_supervisor()
         try:
             code = _render_on_farm(settings, farm.url, scene, data, output, preview)
         finally:

@@ -1,8 +1,8 @@
 """The API's HTTP client, as the CLI (and the benchmarks) use it.
 
-`prepare_scene` turns a scene file into a farm scene: every mesh named by
-``file`` (a path relative to the scene file) is uploaded as an asset and
-named by its sha256 instead. `FarmClient.events` follows a job's SSE stream
+`prepare_scene` turns a scene file into a farm scene: every mesh and the
+volume's density grid named by ``file`` (a path relative to the scene file)
+is uploaded as an asset and named by its sha256 instead. `FarmClient.events` follows a job's SSE stream
 and reconnects with ``Last-Event-ID`` (backing off) when the API restarts.
 """
 
@@ -119,10 +119,18 @@ class FarmClient:
     def fetch_preview(self, job_id: str, out: Path) -> int:
         return self.download(f"/v1/jobs/{job_id}/preview.png", out)
 
+    def fetch_photons(self, job_id: str, pass_index: int, out: Path) -> int:
+        """A photon job's photon map of one pass (.npy of the photon dtype)."""
+        return self.download(f"/v1/jobs/{job_id}/photons/{pass_index}.npy", out)
+
     # -- events ------------------------------------------------------------------------------
-    def events(self, job_id: str, reconnect_for: float = 120.0) -> Iterator[tuple[str, dict]]:
-        """(event type, data) until the job ends; survives API restarts for ``reconnect_for`` seconds."""
-        last_id: str | None = None
+    def events(self, job_id: str, reconnect_for: float = 120.0, after: str | None = None) -> Iterator[tuple[str, dict]]:
+        """(event type, data) until the job ends; survives API restarts for ``reconnect_for`` seconds.
+
+        ``after`` (an event id; ``"0-0"``: the job's whole history) replays the events
+        after it instead of starting with a snapshot.
+        """
+        last_id: str | None = after
         delay, down_since = 0.2, None
         while True:
             headers = {"Last-Event-ID": last_id} if last_id else {}
@@ -145,7 +153,8 @@ class FarmClient:
                                     return
                                 if kind == "snapshot" and payload.get("state") in ("done", "failed", "cancelled"):
                                     return
-                                if kind == "error" and "tile" not in payload and "not found" in payload.get("message", ""):
+                                if (kind == "error" and "tile" not in payload and "task" not in payload
+                                        and "not found" in payload.get("message", "")):
                                     return
                             kind, data, eid = "message", [], None
                         elif line.startswith(":"):

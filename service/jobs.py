@@ -10,6 +10,13 @@ A tile moves ``queued → rendering → done``; ``rendering → queued`` again w
 its worker fails it (under the attempt limit), gives it back (SIGTERM) or
 stops renewing its lease and another worker takes it over. ``failed`` and
 ``cancelled`` tiles belong to failed and cancelled jobs.
+
+Tasks come in kinds: tiles, and for a photon-mapping job photon tasks (one
+per chunk of photons per pass), which move through the same states. A kind
+can wait on another: the gather tiles of a photon job start ``waiting`` and
+are queued at once when the last photon task is done. The job's ``stage``
+says which is running: ``photons`` (the photon pass), then ``gather``; a job
+without dependencies is in stage ``tiles`` throughout.
 """
 
 from __future__ import annotations
@@ -29,6 +36,7 @@ class JobState(str, Enum):
 
 
 class TileState(str, Enum):
+    waiting = "waiting"
     queued = "queued"
     rendering = "rendering"
     done = "done"
@@ -46,6 +54,12 @@ RETRYABLE_STATES = frozenset({JobState.failed, JobState.cancelled})
 MIN_PRIORITY, MAX_PRIORITY, DEFAULT_PRIORITY = 0, 100, 50
 
 
+class JobStage(str, Enum):
+    photons = "photons"
+    gather = "gather"
+    tiles = "tiles"
+
+
 class TileInfo(BaseModel):
     index: int
     state: TileState
@@ -58,8 +72,16 @@ class TileInfo(BaseModel):
     progress: float | None = Field(default=None, description="fraction of the samples done, while rendering")
 
 
+class PhotonTaskInfo(TileInfo):
+    """A photon task: photons [first, first + count) of pass ``pass_index``, the ``chunk``-th of the pass."""
+
+    pass_index: int
+    chunk: int
+
+
 class TileCounts(BaseModel):
     total: int
+    waiting: int = 0
     queued: int = 0
     rendering: int = 0
     done: int = 0
@@ -79,6 +101,10 @@ class Job(BaseModel):
     spp: int
     tile_size: int
     counts: TileCounts
+    stage: JobStage | None = Field(
+        default=None, description="photons: the photon pass runs and the gather tiles wait; gather: the tiles of a photon job; tiles: any other job"
+    )
+    photon_counts: TileCounts | None = Field(default=None, description="photon tasks by state (photon jobs only)")
     created_at: float
     queued_at: float | None = None
     running_at: float | None = None
@@ -91,6 +117,9 @@ class Job(BaseModel):
     blocklist: list[str] = Field(default_factory=list, description="workers barred from this job after repeated failures")
     render_seconds: float | None = Field(default=None, description="wall time from the first claim to the final image")
     tiles: list[TileInfo] | None = None
+    photon_tasks: list[PhotonTaskInfo] | None = Field(
+        default=None, description="photon jobs: passes x photon_tasks tasks, pass-major (task = pass * photon_tasks + chunk)"
+    )
 
     @property
     def progress(self) -> float:
@@ -106,6 +135,7 @@ class SubmitResult(BaseModel):
     id: str
     state: JobState
     tiles: int
+    photon_tasks: int = Field(default=0, description="photon tasks that run before the tiles (photon jobs)")
     created: bool = Field(description="false when the client token named a job submitted before")
 
 

@@ -8,6 +8,13 @@ environment (``CLFARM_REDIS_URL``, ``CLFARM_URL``, ``CLFARM_DATA``), each in
 its own session so that Ctrl-C reaches only this process, which then stops
 them in order: workers first (they give back their tiles), then the API,
 then Redis (which flushes its AOF). Their output goes to ``<data>/logs/``.
+
+`supervise` restarts a worker that died (a non-zero exit: a crash, kill -9,
+or a task past ``tile_timeout_seconds``, which a worker can only escape by
+exiting), with a back-off when one keeps dying; a worker that exits 0 was
+asked to stop and stays stopped. `clfarm up` and the temporary farm of
+`clfarm render` run it in the background (`start_supervisor`); tests that kill
+workers on purpose leave it off.
 """
 
 from __future__ import annotations
@@ -18,8 +25,11 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import httpx
 
@@ -52,6 +62,19 @@ def python_env(extra: dict[str, str]) -> dict[str, str]:
     return env
 
 
+@dataclass
+class _WorkerSpec:
+    """How worker N was started, to start it again."""
+
+    name: str
+    args: list[str]
+    env: dict[str, str]
+    module: str
+    started: float = field(default_factory=time.monotonic)
+    deaths: list[float] = field(default_factory=list)
+    not_before: float = 0.0
+
+
 class LocalFarm:
     def __init__(
         self,
@@ -72,7 +95,11 @@ class LocalFarm:
         self.redis: PrivateRedis | None = None
         self.api: subprocess.Popen | None = None
         self.workers: list[subprocess.Popen] = []
+        self.worker_specs: list[_WorkerSpec] = []
+        self.restarts = 0
         self.logs = self.data / "logs"
+        self._stopping = threading.Event()
+        self._supervisor: threading.Thread | None = None
 
     # -- environment ------------------------------------------------------------------
     def env(self, **more: str) -> dict[str, str]:
@@ -117,13 +144,18 @@ class LocalFarm:
         self.api = self._spawn("api", ["serve", "--host", "127.0.0.1", "--port", str(self.port)], self.env())
         self.wait_ready(timeout)
 
+    def auth_headers(self) -> dict[str, str]:
+        """/readyz takes either token when tokens are configured."""
+        token = self.settings.token or self.settings.worker_token
+        return {"Authorization": f"Bearer {token}"} if token else {}
+
     def wait_ready(self, timeout: float = 60.0) -> None:
         deadline = time.monotonic() + timeout
         while True:
             if self.api is not None and self.api.poll() is not None:
                 raise RuntimeError(f"the API exited with {self.api.returncode}; see {self.logs / 'api.log'}:\n{self.log_tail('api')}")
             try:
-                if httpx.get(self.url + "/readyz", timeout=2).status_code == 200:
+                if httpx.get(self.url + "/readyz", headers=self.auth_headers(), timeout=2).status_code == 200:
                     return
             except httpx.TransportError:
                 pass
@@ -135,9 +167,56 @@ class LocalFarm:
         """Start one more worker (``module`` lets a test run the worker loop under a wrapper)."""
         n = len(self.workers)
         wid = env.pop("CLFARM_WORKER_ID", None) or f"{socket.gethostname()}-local{n}-{os.getpid()}"
-        proc = self._spawn(f"worker{n}", list(args), self.env(CLFARM_WORKER_ID=wid, **env), module)
+        # Workers of one machine share its cores: each PoCL gets its share of threads, so N
+        # workers do not run N x cores threads that preempt one another (unless set already).
+        if "POCL_MAX_PTHREAD_COUNT" not in os.environ and "POCL_MAX_PTHREAD_COUNT" not in env:
+            env["POCL_MAX_PTHREAD_COUNT"] = str(max(1, (os.cpu_count() or 1) // max(1, self.n_workers)))
+        spec = _WorkerSpec(f"worker{n}", list(args), self.env(CLFARM_WORKER_ID=wid, **env), module)
+        proc = self._spawn(spec.name, spec.args, spec.env, spec.module)
         self.workers.append(proc)
+        self.worker_specs.append(spec)
         return proc
+
+    # -- supervision ----------------------------------------------------------------------
+    def supervise(self) -> list[tuple[int, int]]:
+        """Start again the workers that died (non-zero exit); returns [(worker index, exit code)].
+
+        A worker that died within a minute of the last deaths waits 0.5, 1, 2, ... up to 30 s
+        before its restart, so a worker that cannot start does not spin.
+        """
+        restarted = []
+        now = time.monotonic()
+        for i, (proc, spec) in enumerate(zip(list(self.workers), list(self.worker_specs))):
+            code = proc.poll()
+            if code is None or code == 0 or self._stopping.is_set():
+                continue
+            if not spec.not_before:
+                spec.deaths = [t for t in spec.deaths if now - t < 60.0] + [now]
+                spec.not_before = now + min(30.0, 0.5 * 2 ** (len(spec.deaths) - 1)) - 0.5
+            if now < spec.not_before:
+                continue
+            with open(self.logs / f"{spec.name}.log", "ab") as f:
+                f.write(f"--- clfarm: {spec.name} exited with {code}; restarting it\n".encode())
+            self.workers[i] = self._spawn(spec.name, spec.args, spec.env, spec.module)
+            spec.not_before, spec.started = 0.0, now
+            self.restarts += 1
+            restarted.append((i, code))
+        return restarted
+
+    def start_supervisor(self, interval: float = 0.5, on_restart: Callable[[int, int], None] | None = None) -> None:
+        """Run `supervise` every ``interval`` seconds in a background thread until `stop`."""
+
+        def loop() -> None:
+            while not self._stopping.wait(interval):
+                try:
+                    for i, code in self.supervise():
+                        if on_restart is not None:
+                            on_restart(i, code)
+                except Exception as e:  # keep supervising; the next pass tries again
+                    print(f"clfarm: supervising the workers failed: {e}", file=sys.stderr)
+
+        self._supervisor = threading.Thread(target=loop, name="supervisor", daemon=True)
+        self._supervisor.start()
 
     def log_tail(self, name: str, lines: int = 20) -> str:
         try:
@@ -160,6 +239,9 @@ class LocalFarm:
         self._terminate(self.api, timeout)
 
     def stop(self, timeout: float = 15.0) -> None:
+        self._stopping.set()
+        if self._supervisor is not None:
+            self._supervisor.join(timeout=5)
         for w in self.workers:
             if w.poll() is None:
                 w.send_signal(signal.SIGTERM)

@@ -60,6 +60,11 @@ class Settings(BaseSettings):
     local_size: int = Field(default=64, ge=1, le=1024, description="fixed OpenCL work-group size")
     samples_per_pass: int = Field(default=8, ge=1, description="samples per pixel per kernel launch (cancel granularity)")
     lease_seconds: float = Field(default=30.0, gt=0, description="a claimed tile whose worker stops renewing for this long is taken over")
+    tile_timeout_seconds: float = Field(
+        default=1800.0, gt=0,
+        description="a task (tile or photon task) still running after this long fails (an attempt) and its worker, "
+        "whose kernel cannot be interrupted, exits with code 75 for its supervisor to restart it",
+    )
     scene_cache_size: int = Field(default=4, ge=1, description="scenes (with BVHs) a worker keeps resident")
     worker_id: str | None = Field(default=None, description="consumer name of this worker; default host-pid-random")
     asset_cache_dir: Path = Field(default_factory=lambda: _default_cache_dir() / "assets", description="worker's disk cache of assets")

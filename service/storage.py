@@ -5,6 +5,8 @@ Layout under the root::
     assets/<aa>/<sha256>          uploaded meshes and volumes, content-addressed
     jobs/<id>/scene.json          the validated scene as submitted
     jobs/<id>/tiles/<n>.exr       tile results (the name is the task: job + tile)
+    jobs/<id>/photons/<p>-<c>.npy photon task results (job + pass + chunk)
+    jobs/<id>/photons/<p>.npy     pass p's photon map: its chunks concatenated, written once
     jobs/<id>/image.exr           the final frame
     jobs/<id>/preview.png         the tone-mapped preview
     tmp/                          uploads in progress
@@ -136,6 +138,20 @@ class Storage:
         # No fsync (it was a third of an upload's cost): a tile lost to a power cut
         # is found missing at assembly and rendered again, so nothing is lost.
         write_atomic(self.tile_path(job_id, tile), data, durable=False)
+
+    def photon_chunk_path(self, job_id: str, pass_index: int, chunk: int) -> Path:
+        return self.job_dir(job_id) / "photons" / f"{int(pass_index)}-{int(chunk)}.npy"
+
+    def put_photon_chunk(self, job_id: str, pass_index: int, chunk: int, data: bytes) -> None:
+        # Durable (unlike tiles): the gather of every tile depends on it, and the
+        # farm cannot yet send a lost photon task back to the queue.
+        write_atomic(self.photon_chunk_path(job_id, pass_index, chunk), data)
+
+    def photon_pass_path(self, job_id: str, pass_index: int) -> Path:
+        return self.job_dir(job_id) / "photons" / f"{int(pass_index)}.npy"
+
+    def put_photon_pass(self, job_id: str, pass_index: int, data: bytes) -> None:
+        write_atomic(self.photon_pass_path(job_id, pass_index), data)
 
     def image_path(self, job_id: str) -> Path:
         return self.job_dir(job_id) / "image.exr"

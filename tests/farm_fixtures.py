@@ -50,7 +50,7 @@ class TestFarm(LocalFarm):
 
     def start(self, timeout: float = 60.0) -> "TestFarm":
         super().start(timeout)
-        self.client = FarmClient(self.url)
+        self.client = FarmClient(self.url, self.settings.token)  # the client token, when the farm has one
         return self
 
     def stop(self, timeout: float = 15.0) -> None:
@@ -138,6 +138,33 @@ def render_in_process(scene: dict):
 
     image, _ = render_frame(validate_scene(scene), AssetSource())
     return image
+
+
+_SAMPLES_PER_SECOND: float | None = None
+
+
+def slow_spp(seconds_per_tile: float, tile: int = 16) -> int:
+    """The spp that makes one tile x tile tile of `tiny_scene` take about this long here.
+
+    Tests that must catch a tile mid-render (kill -9, SIGTERM, restarts, cancel)
+    need tiles that stay busy for a while; a fixed spp stops being slow the day
+    the kernels get faster, so the rate is measured once on this machine (in
+    this process, which is at least as fast as a worker sharing the cores).
+    """
+    global _SAMPLES_PER_SECOND
+    if _SAMPLES_PER_SECOND is None:
+        from service.scene import validate_scene
+        from worker.assets import AssetSource
+        from worker.render import render_frame
+
+        probe = tiny_scene(width=32, height=32, tile=16, spp=64)
+        render_frame(validate_scene(probe), AssetSource())  # warm-up: program builds
+        _, seconds = render_frame(validate_scene(probe), AssetSource())
+        _SAMPLES_PER_SECOND = 32 * 32 * 64 / max(seconds, 1e-3)
+    from service.scene import DEFAULT_LIMITS
+
+    # Capped at the contract's spp limit: where that is reached, tiles are simply faster.
+    return min(DEFAULT_LIMITS.max_spp, max(64, int(_SAMPLES_PER_SECOND * seconds_per_tile / (tile * tile))))
 
 
 def exr_channels(path: Path) -> dict[str, np.ndarray]:

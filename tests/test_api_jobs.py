@@ -27,7 +27,8 @@ def test_submit_then_get_shows_counts_and_per_tile_state(http):
     assert r.status_code == 201 and r.headers["location"] == f"/v1/jobs/{r.json()['id']}"
     job = http.get(f"/v1/jobs/{r.json()['id']}").json()
     assert job["state"] == "queued" and job["priority"] == 70
-    assert job["counts"] == {"total": 6, "queued": 6, "rendering": 0, "done": 0, "failed": 0, "cancelled": 0}
+    assert job["counts"] == {"total": 6, "waiting": 0, "queued": 6, "rendering": 0, "done": 0, "failed": 0, "cancelled": 0}
+    assert job["stage"] == "tiles" and job["photon_counts"] is None and job["photon_tasks"] is None
     assert [t["index"] for t in job["tiles"]] == list(range(6))
     assert all(t["state"] == "queued" and t["attempts"] == 0 for t in job["tiles"])
     assert job["created_at"] > 0 and job["queued_at"] >= job["created_at"]

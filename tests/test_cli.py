@@ -12,7 +12,7 @@ import time
 import httpx
 import pytest
 
-from farm_fixtures import REPO, assert_same_image, render_in_process, shared_farm, tiny_scene  # noqa: F401
+from farm_fixtures import REPO, assert_same_image, render_in_process, shared_farm, slow_spp, tiny_scene  # noqa: F401
 from service.localfarm import free_port, python_env
 
 TRI_OBJ = "v -0.5 0.2 0.8\nv 0.5 0.2 0.8\nv 0 1.2 0.8\nf 1 2 3\n"
@@ -94,7 +94,7 @@ def test_client_commands_against_a_running_farm(shared_farm, scene_file, tmp_pat
     again = clfarm("submit", scene_file, "--client-token", "cli-1", env=env).stdout.strip()
     assert clfarm("submit", scene_file, "--client-token", "cli-1", env=env).stdout.strip() == again
     slow = tmp_path / "slow.json"
-    slow.write_text(json.dumps(tiny_scene(width=64, height=64, spp=2048)))
+    slow.write_text(json.dumps(tiny_scene(width=64, height=64, spp=slow_spp(4.0))))
     sid = clfarm("submit", slow, env=env).stdout.strip()
     c = clfarm("cancel", sid, env=env)
     assert c.returncode == 0 and "cancelled" in c.stdout

@@ -5,6 +5,7 @@ API's healthcheck as written; then a job renders through them."""
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -47,6 +48,8 @@ class Mapper:
                 self.paths[dst] = str(tmp / f"{name}-{src}")
 
     def __call__(self, text: str, service: str | None = None) -> str:
+        # Compose's own interpolation: ${NAME:-default} and ${NAME} from the environment.
+        text = re.sub(r"\$\{(\w+)(?::-([^}]*))?\}", lambda m: os.environ.get(m.group(1)) or (m.group(2) or ""), text)
         for host, (inner, outer) in self.ports.items():
             text = re.sub(rf"\b{host}:{inner}\b", f"127.0.0.1:{outer}", text)
         if service in self.ports:

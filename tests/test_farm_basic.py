@@ -50,6 +50,7 @@ def test_events_preview_and_one_scene_build_per_job_per_worker(shared_farm):
 
 
 def test_scene_is_built_once_per_job_per_worker(shared_farm):
+    time.sleep(1.0)  # heartbeats carry the builds of the previous tests' jobs
     before = {w["id"]: w["scenes_built"] for w in shared_farm.client.workers()}
     jid = shared_farm.client.submit(tiny_scene(width=64, height=64, spp=4, seed=3))["id"]
     job = shared_farm.wait_job(jid)

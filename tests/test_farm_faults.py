@@ -10,16 +10,17 @@ import time
 
 import pytest
 
-from farm_fixtures import REPO, TESTS, assert_same_image, farm_factory, render_in_process, tiny_scene  # noqa: F401
+from farm_fixtures import REPO, TESTS, assert_same_image, farm_factory, render_in_process, slow_spp, tiny_scene  # noqa: F401
 
-# Two 16x16 tiles of ~1 s each: long enough to be caught mid-render.
-SLOW = dict(width=32, height=16, tile=16, spp=3072, seed=5)
 FAULTY_ENV = {"PYTHONPATH": f"{TESTS}{os.pathsep}{REPO}"}
 
 
+def slow() -> dict:
+    """Two 16x16 tiles of ~1.5 s each here: long enough to be caught mid-render."""
+    return dict(width=32, height=16, tile=16, spp=slow_spp(1.5), seed=5)
 @pytest.fixture(scope="module")
 def slow_reference():
-    scene = tiny_scene(**SLOW)
+    scene = tiny_scene(**slow())
     return scene, render_in_process(scene)
 
 
@@ -86,7 +87,7 @@ def test_api_restart_mid_job(farm_factory, slow_reference, tmp_path):
 def test_cancel_reaches_a_rendering_worker_within_a_second_and_frees_it(farm_factory):
     farm = farm_factory(workers=1, lease=2.0)
     wid = farm.wait_workers(1)[0]["id"]
-    jid = farm.client.submit(tiny_scene(width=64, height=64, spp=4096))["id"]
+    jid = farm.client.submit(tiny_scene(width=64, height=64, spp=slow_spp(4.0)))["id"]
     wait_rendering(farm, jid)
     t0 = time.monotonic()
     farm.client.cancel(jid)

@@ -1,4 +1,4 @@
-"""The worker's HTTP client of the API: scenes, assets (cached on disk), tile uploads.
+"""The worker's HTTP client of the API: scenes, assets (cached on disk), photon maps, task uploads.
 
 The worker reaches storage only through here. Every call retries with
 exponential backoff while the API is unreachable or answers 5xx (an API
@@ -90,6 +90,22 @@ class ApiClient:
             tmp.write_bytes(data)
             os.replace(tmp, path)
         return data
+
+    def photon_pass(self, job_id: str, pass_index: int, keep_trying: Callable[[], bool]) -> bytes:
+        """One pass's photon map (.npy bytes): every photon task of the pass, in chunk order."""
+        return self._call("GET", f"/v1/jobs/{job_id}/photons/{pass_index}.npy", keep_trying).content
+
+    def upload_photons(self, job_id: str, pass_index: int, chunk: int, fence: int, worker: str, npy: bytes,
+                       seconds: float, keep_trying: Callable[[], bool]) -> dict:
+        resp = self._call(
+            "PUT",
+            f"/v1/jobs/{job_id}/photons/{pass_index}/{chunk}.npy",
+            keep_trying,
+            params={"fence": fence, "worker": worker, "seconds": round(max(0.0, seconds), 6)},
+            content=npy,
+            headers={"content-type": "application/octet-stream"},
+        )
+        return resp.json()
 
     def upload_tile(self, job_id: str, tile: int, fence: int, worker: str, exr: bytes, keep_trying: Callable[[], bool]) -> dict:
         resp = self._call(

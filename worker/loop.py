@@ -1,4 +1,10 @@
-"""The worker process (`clfarm worker`): claim a tile, render it, upload it, repeat.
+"""The worker process (`clfarm worker`): claim a task, render it, upload it, repeat.
+
+A task is a tile, or a photon task of a photon-mapping job (trace one chunk of
+one pass's photons and upload them; the queue hands out the job's gather tiles
+only once every photon task is done). A gather tile's renderer fetches each
+pass's photon map from the API once (`photon_source`) and keeps it with the
+job's scene.
 
 * Registers and heartbeats (id, host, device, compute units, current tile)
   from a lease thread that also renews the lease of the tile being rendered,
@@ -15,6 +21,13 @@
 * SIGTERM (or SIGINT) releases the current tile at the next sample pass (it
   goes straight back to the queue, not counted as an attempt) and exits; a
   second one exits at once (the lease then hands the tile on).
+* A task still running after ``tile_timeout_seconds`` stops being renewed and
+  fails (an attempt; the job fails once they are used up, with "tile N
+  exceeded tile_timeout_seconds"). A render that reaches its next sample pass
+  stops there and the worker goes on; a kernel that does not return within a
+  short grace cannot be interrupted, so the lease thread records the failure
+  and exits the process with code 75 (`EXIT_TASK_TIMEOUT`) for its supervisor
+  (`clfarm up`, docker's restart policy, systemd) to start a fresh one.
 """
 
 from __future__ import annotations
@@ -42,6 +55,12 @@ from .scene_cache import SceneCache
 
 log = logging.getLogger("clfarm.worker")
 
+EXIT_TASK_TIMEOUT = 75  # EX_TEMPFAIL: a task hung past tile_timeout_seconds; restart this worker
+
+
+class TaskTimeout(RuntimeError):
+    """A task ran past tile_timeout_seconds."""
+
 
 class _Ring(logging.Handler):
     """The last log lines of this worker: they travel with a tile failure to the job's log."""
@@ -60,7 +79,19 @@ class _InFlight:
     task: Task
     cancelled: threading.Event = field(default_factory=threading.Event)
     lost: threading.Event = field(default_factory=threading.Event)
+    timed_out: threading.Event = field(default_factory=threading.Event)
+    started: float = field(default_factory=time.monotonic)
+    grace_until: float = 0.0
     progress: str = ""
+    _settled: bool = False
+    _lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def settle(self) -> bool:
+        """True for the first caller only: the main thread when the render returns, or the
+        lease thread giving up on a hung one; the other then leaves the task alone."""
+        with self._lock:
+            first, self._settled = not self._settled, True
+            return first
 
 
 class Worker:
@@ -154,28 +185,73 @@ class Worker:
             "device": self.device.description() if self.device else "",
             "compute_units": self.device.compute_units if self.device else "",
             "job": cur.task.job if cur else "",
-            "tile": cur.task.tile if cur else "",
+            "tile": cur.task.tile if cur and cur.task.kind == "tile" else "",
             "scenes_built": self.cache.builds,
         }
 
     def _lease_loop(self) -> None:
         while True:
+            current = self.current
+            if current is not None:
+                try:
+                    self._watch_timeout(current)
+                except Exception:  # never let the lease thread die
+                    log.exception("watching the timeout of %s failed", current.task.name)
             try:
                 self.queue.heartbeat(self.id, self._info())
-                for cur in (self.current, self.uploading):
-                    if cur is not None:
-                        self._renew(cur)
+                if current is not None and not current.timed_out.is_set():
+                    self._renew(current)
+                if self.uploading is not None:
+                    self._renew(self.uploading)
             except (redis.RedisError, OSError) as e:
                 log.debug("lease thread: Redis unreachable (%s)", e)
             time.sleep(self.interval)
 
+    # -- the per-task timeout ----------------------------------------------------------------
+    def _timeout_message(self, cur: _InFlight) -> str:
+        return (f"{cur.task.name} exceeded tile_timeout_seconds={self.settings.tile_timeout_seconds:g} "
+                f"(running for {time.monotonic() - cur.started:.1f} s on worker {self.id})")
+
+    def _watch_timeout(self, cur: _InFlight) -> None:
+        now = time.monotonic()
+        if now - cur.started < self.settings.tile_timeout_seconds:
+            return
+        if not cur.timed_out.is_set():
+            # Stop renewing; a render that reaches its next sample pass stops there.
+            log.error("job %s: %s; stopping it", cur.task.job, self._timeout_message(cur))
+            cur.grace_until = now + 2 * self.interval
+            cur.timed_out.set()
+            return
+        if now < cur.grace_until or not cur.settle():
+            return
+        self._abandon_hung(cur)
+
+    def _abandon_hung(self, cur: _InFlight) -> None:
+        """The kernel did not return: record the failure, let an upload in flight finish, exit."""
+        try:
+            message = self._timeout_message(cur)
+            log.error("job %s: %s; its kernel cannot be interrupted: exiting with code %d so that a supervisor "
+                      "restarts this worker", cur.task.job, message, EXIT_TASK_TIMEOUT)
+            self._fail(cur, TaskTimeout(message), with_traceback=False, give_up_when_stopping=False)
+            upload = self._upload_thread
+            if upload is not None:
+                upload.join(timeout=max(1.0, self.settings.lease_seconds / 2))
+            try:
+                self.queue.deregister(self.id)
+            except redis.RedisError:
+                pass
+        finally:
+            for handler in logging.getLogger().handlers + logging.getLogger("clfarm").handlers:
+                handler.flush()
+            os._exit(EXIT_TASK_TIMEOUT)
+
     def _renew(self, cur: _InFlight) -> None:
         status = self.queue.renew(self.id, cur.task, cur.progress)
         if status == "cancelled" and not cur.cancelled.is_set():
-            log.info("job %s is no longer active: stopping tile %d", cur.task.job, cur.task.tile)
+            log.info("job %s is no longer active: stopping %s", cur.task.job, cur.task.name)
             cur.cancelled.set()
         elif status == "lost" and not cur.lost.is_set():
-            log.warning("lost the lease on tile %d of job %s (taken over)", cur.task.tile, cur.task.job)
+            log.warning("lost the lease on %s of job %s (taken over)", cur.task.name, cur.task.job)
             cur.lost.set()
 
     # -- one task ---------------------------------------------------------------------------
@@ -184,9 +260,24 @@ class Worker:
 
         scene = validate_scene(self.api.scene_json(job_id, keep_trying), self.settings.limits)
         assets = AssetSource(fetch=lambda sha: self.api.asset(sha, keep_trying))
-        renderer = SceneRenderer(scene, assets, self.device)
+        photon_source = (lambda p: self._photon_pass(job_id, p)) if scene.integrator.type == "photon" else None
+        renderer = SceneRenderer(scene, assets, self.device, photon_source=photon_source)
         log.info("job %s: scene ready in %.2f s", job_id, renderer.prepare_seconds)
         return renderer, tile_grid(scene.film)
+
+    def _photon_pass(self, job_id: str, pass_index: int):
+        """A pass's photon map, fetched from the API (the renderer loads it once per job)."""
+        from .photon_map import photons_from_bytes
+
+        cur = self.current
+        if cur is None:
+            keep_trying = lambda: not self.stopping.is_set()  # noqa: E731
+        else:
+            keep_trying = lambda: not (self.stopping.is_set() or cur.cancelled.is_set()  # noqa: E731
+                                       or cur.lost.is_set() or cur.timed_out.is_set())
+        photons = photons_from_bytes(self.api.photon_pass(job_id, pass_index, keep_trying))
+        log.info("job %s: photon map of pass %d fetched (%d photons)", job_id, pass_index, len(photons))
+        return photons
 
     def _run_task(self, task: Task) -> None:
         from .render import RenderCancelled
@@ -195,54 +286,90 @@ class Worker:
         self.current = cur
 
         def should_stop() -> bool:
-            return self.stopping.is_set() or cur.cancelled.is_set() or cur.lost.is_set()
+            return self.stopping.is_set() or cur.cancelled.is_set() or cur.lost.is_set() or cur.timed_out.is_set()
 
         def on_pass(done: int, total: int) -> None:
             cur.progress = f"{done}/{total}"
 
         keep_trying = lambda: not should_stop()  # noqa: E731
+        mine = True
         try:
-            renderer, grid = self.cache.get(task.job, lambda: self._build(task.job, keep_trying))
-            film = renderer.scene.film
-            result = renderer.render_tile(grid[task.tile], should_stop=should_stop, on_pass=on_pass)
+            try:
+                renderer, grid = self.cache.get(task.job, lambda: self._build(task.job, keep_trying))
+                if task.kind == "photon":
+                    send, seconds = self._trace_photons(renderer, task, should_stop)
+                else:
+                    send, seconds = self._render_tile(renderer, grid, task, should_stop, on_pass)
+            finally:
+                self.current = None
+                mine = cur.settle()
         except (RenderCancelled, GaveUp):
-            self._give_back(cur)
+            if not mine:
+                return  # the lease thread gave up on this task and is exiting the process
+            if cur.timed_out.is_set():
+                self._fail(cur, TaskTimeout(self._timeout_message(cur)), with_traceback=False)
+            else:
+                self._give_back(cur)
             return
-        except Exception as e:  # the tile failed; the queue decides between retry and failing the job
-            self._fail(cur, e)
+        except Exception as e:  # the task failed; the queue decides between retry and failing the job
+            if mine:
+                self._fail(cur, e)
             return
-        finally:
-            self.current = None
-        # Encode and upload in the background while the next tile renders (one upload
+        if not mine:
+            return
+        # Encode and upload in the background while the next task renders (one upload
         # at a time): the device does not idle for the HTTP round trip. The lease
-        # thread keeps renewing the uploading tile.
+        # thread keeps renewing the uploading task.
         self.wait_upload()
         self.uploading = cur
-        self._upload_thread = threading.Thread(target=self._upload, args=(cur, result, film), name="upload", daemon=True)
+        self._upload_thread = threading.Thread(target=self._upload, args=(cur, send, seconds), name="upload", daemon=True)
         self._upload_thread.start()
+
+    def _render_tile(self, renderer, grid, task: Task, should_stop, on_pass):
+        film = renderer.scene.film
+        result = renderer.render_tile(grid[task.tile], should_stop=should_stop, on_pass=on_pass)
+
+        def send(keep_trying):
+            exr = result.to_exr_bytes(film.width, film.height)
+            return self.api.upload_tile(task.job, task.tile, task.fence, self.id, exr, keep_trying=keep_trying)
+
+        return send, result.seconds
+
+    def _trace_photons(self, renderer, task: Task, should_stop):
+        from .photon_map import photons_to_bytes
+        from .render import RenderCancelled
+
+        if should_stop():
+            raise RenderCancelled(f"{task.name} stopped before tracing")
+        pass_index, chunk = divmod(task.tile, renderer.scene.integrator.photon_tasks)
+        t0 = time.perf_counter()
+        photons = renderer.trace_photons(pass_index, chunk)
+        seconds = time.perf_counter() - t0
+
+        def send(keep_trying):
+            npy = photons_to_bytes(photons)
+            return self.api.upload_photons(task.job, pass_index, chunk, task.fence, self.id, npy, seconds, keep_trying)
+
+        return send, seconds
 
     def wait_upload(self) -> None:
         if self._upload_thread is not None:
             self._upload_thread.join()
             self._upload_thread = None
 
-    def _upload(self, cur: _InFlight, result, film) -> None:
+    def _upload(self, cur: _InFlight, send, seconds: float) -> None:
         task = cur.task
         try:
-            exr = result.to_exr_bytes(film.width, film.height)
             # Once rendered, keep trying through an API outage even while stopping:
             # only a lost lease or a cancelled job makes the result worthless.
-            outcome = self.api.upload_tile(
-                task.job, task.tile, task.fence, self.id, exr,
-                keep_trying=lambda: not (cur.lost.is_set() or cur.cancelled.is_set()),
-            )
+            outcome = send(lambda: not (cur.lost.is_set() or cur.cancelled.is_set()))
             self.tiles_done += 1
-            log.info("job %s tile %d: %s (%.2f s)", task.job, task.tile, outcome.get("status"), result.seconds)
+            log.info("job %s %s: %s (%.2f s)", task.job, task.name, outcome.get("status"), seconds)
         except GaveUp:
             self._give_back(cur)
         except ApiRefused as e:
             if e.status in (409, 410):
-                log.info("job %s tile %d: result dropped (%s)", task.job, task.tile, e)
+                log.info("job %s %s: result dropped (%s)", task.job, task.name, e)
                 self._give_back(cur)
             else:
                 self._fail(cur, e)
@@ -258,21 +385,26 @@ class Worker:
             status = self._redis(
                 lambda: self.queue.release(self.id, cur.task), give_up_when_stopping=False, patience=self.settings.lease_seconds
             )
-            log.info("job %s tile %d: released (%s)", cur.task.job, cur.task.tile, status)
+            log.info("job %s %s: released (%s)", cur.task.job, cur.task.name, status)
         except (redis.RedisError, GaveUp) as e:
-            log.warning("could not release tile %d of job %s (%s); its lease will hand it on", cur.task.tile, cur.task.job, e)
+            log.warning("could not release %s of job %s (%s); its lease will hand it on", cur.task.name, cur.task.job, e)
 
-    def _fail(self, cur: _InFlight, e: Exception) -> None:
+    def _fail(self, cur: _InFlight, e: Exception, with_traceback: bool = True, give_up_when_stopping: bool = True) -> None:
         task = cur.task
         error = f"{type(e).__name__}: {e}"
-        log.error("job %s tile %d failed: %s", task.job, task.tile, error)
-        lines = list(self.ring.lines) + traceback.format_exc().rstrip().splitlines()[-15:]
-        self.cache.drop(task.job)  # a failed build or a broken renderer is not reused
+        log.error("job %s %s failed: %s", task.job, task.name, error)
+        lines = list(self.ring.lines)
+        if with_traceback:
+            lines += traceback.format_exc().rstrip().splitlines()[-15:]
+        if not isinstance(e, TaskTimeout):
+            self.cache.drop(task.job)  # a failed build or a broken renderer is not reused
         try:
-            status = self._redis(lambda: self.queue.fail(self.id, task, error, lines))
-            log.info("job %s tile %d: failure recorded (%s)", task.job, task.tile, status)
+            status = self._redis(lambda: self.queue.fail(self.id, task, error, lines),
+                                 give_up_when_stopping=give_up_when_stopping,
+                                 patience=None if give_up_when_stopping else self.settings.lease_seconds)
+            log.info("job %s %s: failure recorded (%s)", task.job, task.name, status)
         except (redis.RedisError, GaveUp) as e2:
-            log.error("could not record the failure of tile %d (%s); its lease will hand it on", task.tile, e2)
+            log.error("could not record the failure of %s (%s); its lease will hand it on", task.name, e2)
 
 
 def run(settings: Settings | None = None) -> None:

@@ -28,7 +28,7 @@ from ..settings import Settings, get_settings
 from ..storage import Storage
 from .assembly import Assembler
 from .deps import ApiError, Farm
-from .routes import assets, events, health, jobs, metrics, results, workers
+from .routes import assets, dashboard, events, health, jobs, metrics, photons, results, workers
 
 log = logging.getLogger("clfarm.api")
 
@@ -72,6 +72,11 @@ def _openapi(app: FastAPI):
         schemas = doc.setdefault("components", {}).setdefault("schemas", {})
         schemas.update(schema.pop("$defs", {}))
         schemas["Scene"] = schema
+        # The session cookie authorizes only GET and HEAD (see deps): say so per operation.
+        for ops in doc.get("paths", {}).values():
+            for method, op in ops.items():
+                if method not in ("get", "head") and "security" in op:
+                    op["security"] = [r for r in op["security"] if "sessionCookie" not in r]
         app.openapi_schema = doc
         return doc
 
@@ -126,7 +131,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.farm = farm
     _install_error_handlers(app)
-    for module in (assets, jobs, results, events, workers, health, metrics):
+    for module in (assets, jobs, results, photons, events, workers, health, metrics):
         app.include_router(module.router)
+    app.include_router(jobs.reader_router)
+    app.include_router(dashboard.session_router)
+    app.include_router(dashboard.router)
+    dashboard.mount_static(app)
     app.openapi = _openapi(app)
     return app

@@ -60,11 +60,11 @@ class FilmAccumulator:
 
     def image(self) -> Image:
         ok = self.sum_w > 0.0
-        rgba = np.zeros((self.h, self.w, 4), np.float32)
-        rgba[ok] = (self.sum_wl[ok] / self.sum_w[ok][:, None]).astype(np.float32)
+        rgba = np.divide(self.sum_wl, self.sum_w[..., None], out=np.zeros_like(self.sum_wl), where=ok[..., None])
+        rgba = rgba.astype(np.float32)
         n = self.aov_count > 0
-        aov = np.zeros((self.h, self.w, 7), np.float32)
-        aov[n] = (self.aov_sum[n] / self.aov_count[n][:, None]).astype(np.float32)
+        aov = np.divide(self.aov_sum, self.aov_count[..., None], out=np.zeros_like(self.aov_sum), where=n[..., None])
+        aov = aov.astype(np.float32)
         normal = aov[..., 1:4]
         length = np.linalg.norm(normal, axis=-1, keepdims=True)
         normal = np.where(length > 1e-8, normal / np.maximum(length, 1e-8), 0.0).astype(np.float32)

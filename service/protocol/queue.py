@@ -34,8 +34,20 @@ deleted), so a stale entry never reaches a kernel. Cancel, failure and delete
 also XDEL the undelivered entries of the job's unfinished tiles (the tile
 hash remembers each tile's entry), so the queue depth stays true.
 
-*Finalize* happens once: the completion script that takes a job's done count
-to its tile count moves it to ``assembling`` and SET-NX-es ``:finalize`` with a
+*Task kinds and dependencies*: a job's tasks are tiles and, for photon
+mapping, photon tasks (kind ``photon``); an entry carries its ``kind`` and
+every script above works on any kind alike (per-kind hash ``:<kind>s``,
+counts ``n_<state>`` for tiles and ``<kind>_n_<state>`` for the others). A
+kind D submitted ``after`` a kind K starts with its tasks ``waiting`` (no
+stream entry) and ``deps:D`` = K's task count in the job hash; the
+completion script that marks a K task done decrements it, and the one that
+takes it to 0 enqueues every waiting D task in the same atomic step and
+moves the job's ``stage`` on (event ``stage``). A duplicate completion is
+answered before the counter is touched, so it counts each task once; retry
+puts unfinished D tasks back to ``waiting`` while ``deps:D`` > 0.
+
+*Finalize* happens once: the completion script that takes the done counts of
+every kind to their task counts moves the job to ``assembling`` and SET-NX-es ``:finalize`` with a
 TTL; the API instance that got it assembles and calls `finish_assembly`. If
 that API dies, the TTL lapses and `recover_assembly` (run by every API
 periodically) hands the job to exactly one API again; ``done`` is set once.
@@ -44,15 +56,18 @@ Keys (prefix ``p``, default ``clfarm``)::
 
     p:seq                      INCR: job sequence numbers (ordering, cursors)
     p:jobs                     ZSET job id by seq; p:jobs:<state> the same per state
-    p:job:<id>                 HASH job fields, counts n_<tile state>, <state>_at times
+    p:job:<id>                 HASH job fields, counts n_<tile state> (photon_n_<state>), <state>_at
+                               times, stage, label:<kind>, after:<kind>, deps:<kind>
     p:job:<id>:tiles           HASH per tile N: s:N state, a:N attempts, f:N fence,
                                t:N ticket, w:N worker, e:N error, ts:N/te:N times,
                                sec:N seconds, p:N progress, x:N/xs:N entry id/stream
+    p:job:<id>:photons         HASH the same per photon task N (pass * photon_chunks + chunk)
     p:job:<id>:events          STREAM of job events (SSE)
     p:job:<id>:log             LIST of worker log lines (failures)
     p:job:<id>:workerfails     HASH worker → failed tiles; p:job:<id>:blocklist SET
     p:job:<id>:finalize        STRING guard: "assembling" (with TTL) or "done"
     p:token:<client token>     STRING job id (idempotent submit)
+    p:owner:<client>           SET job ids a client submitted (queued-jobs limit; pruned when counted)
     p:bands                    ZSET of priority levels that have task streams
     p:tasks:NNN                STREAM of tasks of priority NNN, group "workers"
     p:doorbell                 STREAM rung on every enqueue; idle workers block on it
@@ -74,7 +89,7 @@ from redis.backoff import ExponentialBackoff
 from redis.asyncio.retry import Retry as AsyncRetry
 from redis.retry import Retry
 
-from ..jobs import Job, JobList, JobState, TileCounts, TileInfo, TileState, WorkerInfo
+from ..jobs import Job, JobList, JobState, PhotonTaskInfo, TileCounts, TileInfo, TileState, WorkerInfo
 
 GROUP = "workers"
 TILE_SECONDS_BUCKETS = (0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0, 120.0, 300.0, 600.0)
@@ -108,7 +123,18 @@ local P = ARGV[1]
 local T = redis.call('TIME')
 local NOW = tonumber(T[1]) * 1000 + math.floor(tonumber(T[2]) / 1000)
 local function jkey(jid) return P .. ':job:' .. jid end
-local function tkey(jid) return P .. ':job:' .. jid .. ':tiles' end
+local function tkey(jid, kind) return P .. ':job:' .. jid .. ':' .. (kind or 'tile') .. 's' end
+-- Task kinds, prerequisites first. Tiles keep the historical field names.
+local KINDS = {'photon', 'tile'}
+local function cfield(kind, state) return (kind == 'tile' and 'n_' or kind .. '_n_') .. state end
+local function total_field(kind) return kind == 'tile' and 'tiles' or kind .. '_tasks' end
+local function total_of(jid, kind) return tonumber(redis.call('HGET', P .. ':job:' .. jid, total_field(kind)) or '0') end
+local function task_name(kind, n) return (kind == 'tile' and 'tile ' or kind .. ' task ') .. n end
+-- Event fields naming a task: {tile = n} for tiles, {kind = k, task = n} otherwise.
+local function ev(kind, n, t)
+  if kind == 'tile' then t.tile = tonumber(n) else t.kind = kind; t.task = tonumber(n) end
+  return t
+end
 local function band_key(pri) return P .. ':tasks:' .. string.format('%03d', tonumber(pri)) end
 
 local function emit(jid, kind, data)
@@ -126,12 +152,12 @@ local function set_state(jid, state)
   emit(jid, 'state', {state = state, previous = old or cjson.null})
 end
 
-local function tile_state(jid, n, new)
-  local tk = tkey(jid)
+local function task_state(jid, kind, n, new)
+  local tk = tkey(jid, kind)
   local old = redis.call('HGET', tk, 's:' .. n)
   if old == new then return old end
-  if old then redis.call('HINCRBY', jkey(jid), 'n_' .. old, -1) end
-  redis.call('HINCRBY', jkey(jid), 'n_' .. new, 1)
+  if old then redis.call('HINCRBY', jkey(jid), cfield(kind, old), -1) end
+  redis.call('HINCRBY', jkey(jid), cfield(kind, new), 1)
   redis.call('HSET', tk, 's:' .. n, new)
   return old
 end
@@ -143,11 +169,11 @@ local function ensure_band(pri)
   return sk
 end
 
-local function enqueue(jid, n, sk)
-  local tk = tkey(jid)
+local function enqueue(jid, kind, n, sk)
+  local tk = tkey(jid, kind)
   local ticket = redis.call('HINCRBY', tk, 't:' .. n, 1)
-  local id = redis.call('XADD', sk, '*', 'job', jid, 'tile', n, 'ticket', ticket)
-  tile_state(jid, n, 'queued')
+  local id = redis.call('XADD', sk, '*', 'job', jid, 'kind', kind, 'tile', n, 'ticket', ticket)
+  task_state(jid, kind, n, 'queued')
   redis.call('HSET', tk, 'x:' .. n, id, 'xs:' .. n, sk)
   redis.call('HDEL', tk, 'w:' .. n, 'p:' .. n)
 end
@@ -169,22 +195,24 @@ end
 -- Remove the task entries of unfinished tiles that no worker holds (a held one
 -- is dropped by its worker's release, or at takeover, since its job is over).
 local function purge(jid)
-  local total = tonumber(redis.call('HGET', jkey(jid), 'tiles') or '0')
-  local tk = tkey(jid)
-  for n = 0, total - 1 do
-    local id, sk = redis.call('HGET', tk, 'x:' .. n), redis.call('HGET', tk, 'xs:' .. n)
-    if id and sk and #redis.call('XPENDING', sk, 'workers', id, id, 1) == 0 then redis.call('XDEL', sk, id) end
+  for _, kind in ipairs(KINDS) do
+    local tk = tkey(jid, kind)
+    for n = 0, total_of(jid, kind) - 1 do
+      local id, sk = redis.call('HGET', tk, 'x:' .. n), redis.call('HGET', tk, 'xs:' .. n)
+      if id and sk and #redis.call('XPENDING', sk, 'workers', id, id, 1) == 0 then redis.call('XDEL', sk, id) end
+    end
   end
 end
 
--- Tiles neither done nor failed stop: the job has ended without them.
+-- Tasks neither done nor failed (waiting ones too) stop: the job has ended without them.
 local function abandon(jid)
   purge(jid)
-  local total = tonumber(redis.call('HGET', jkey(jid), 'tiles') or '0')
-  local tk = tkey(jid)
-  for n = 0, total - 1 do
-    local s = redis.call('HGET', tk, 's:' .. n)
-    if s ~= 'done' and s ~= 'failed' then tile_state(jid, n, 'cancelled') end
+  for _, kind in ipairs(KINDS) do
+    local tk = tkey(jid, kind)
+    for n = 0, total_of(jid, kind) - 1 do
+      local s = redis.call('HGET', tk, 's:' .. n)
+      if s ~= 'done' and s ~= 'failed' then task_state(jid, kind, n, 'cancelled') end
+    end
   end
 end
 
@@ -195,10 +223,34 @@ local function fail_job(jid, msg)
   emit(jid, 'error', {message = msg})
 end
 
-local function fail_tile(jid, n, msg)
-  tile_state(jid, n, 'failed')
-  redis.call('HSET', tkey(jid), 'e:' .. n, msg, 'te:' .. n, NOW)
+local function fail_task(jid, kind, n, msg)
+  task_state(jid, kind, n, 'failed')
+  redis.call('HSET', tkey(jid, kind), 'e:' .. n, msg, 'te:' .. n, NOW)
   fail_job(jid, msg)
+end
+
+-- Dependencies: enqueue every waiting task of `kind` and move the job's stage on.
+local function open_kind(jid, kind)
+  local jk, tk = jkey(jid), tkey(jid, kind)
+  local sk = ensure_band(redis.call('HGET', jk, 'priority'))
+  local total = total_of(jid, kind)
+  for n = 0, total - 1 do
+    if redis.call('HGET', tk, 's:' .. n) == 'waiting' then enqueue(jid, kind, n, sk) end
+  end
+  local stage = redis.call('HGET', jk, 'label:' .. kind) or kind
+  redis.call('HSET', jk, 'stage', stage)
+  emit(jid, 'stage', {stage = stage, kind = kind, tasks = total})
+  ring()
+end
+
+-- A task of `kind` is done (once per task): the kinds after it count it off.
+local function prerequisite_done(jid, kind)
+  local jk = jkey(jid)
+  for _, d in ipairs(KINDS) do
+    if redis.call('HGET', jk, 'after:' .. d) == kind and redis.call('HINCRBY', jk, 'deps:' .. d, -1) == 0 then
+      open_kind(jid, d)
+    end
+  end
 end
 
 local function log_lines(jid, lines)
@@ -211,15 +263,15 @@ local function active(state) return state == 'queued' or state == 'running' end
 """
 
 _SUBMIT = r"""
--- ARGV: P, jid, priority, tiles, client_token, field, value, ...
-local jid, pri, total, token = ARGV[2], tonumber(ARGV[3]), tonumber(ARGV[4]), ARGV[5]
+-- ARGV: P, jid, priority, stages (JSON [{kind, tasks, label, after?}], prerequisites first), client_token, field, value, ...
+local jid, pri, stages, token = ARGV[2], tonumber(ARGV[3]), cjson.decode(ARGV[4]), ARGV[5]
 if token ~= '' then
   local existing = redis.call('GET', P .. ':token:' .. token)
   if existing then return {'exists', existing} end
 end
 local jk = jkey(jid)
 local seq = redis.call('INCR', P .. ':seq')
-redis.call('HSET', jk, 'id', jid, 'seq', seq, 'priority', pri, 'tiles', total, 'created_at', NOW,
+redis.call('HSET', jk, 'id', jid, 'seq', seq, 'priority', pri, 'tiles', 0, 'created_at', NOW,
   'n_queued', 0, 'n_rendering', 0, 'n_done', 0, 'n_failed', 0, 'n_cancelled', 0)
 for i = 6, #ARGV, 2 do redis.call('HSET', jk, ARGV[i], ARGV[i + 1]) end
 if token ~= '' then
@@ -229,7 +281,21 @@ end
 redis.call('ZADD', P .. ':jobs', seq, jid)
 set_state(jid, 'queued')
 local sk = ensure_band(pri)
-for n = 0, total - 1 do enqueue(jid, n, sk) end
+local stage = nil
+for _, st in ipairs(stages) do
+  local kind, count = st['kind'], tonumber(st['tasks'])
+  redis.call('HSET', jk, total_field(kind), count, 'label:' .. kind, st['label'] or kind)
+  local waits = 0
+  if type(st['after']) == 'string' then
+    waits = total_of(jid, st['after'])
+    redis.call('HSET', jk, 'after:' .. kind, st['after'], 'deps:' .. kind, waits)
+  end
+  for n = 0, count - 1 do
+    if waits > 0 then task_state(jid, kind, n, 'waiting') else enqueue(jid, kind, n, sk) end
+  end
+  if waits == 0 and count > 0 and not stage then stage = st['label'] or kind end
+end
+redis.call('HSET', jk, 'stage', stage or '')
 ring()
 return {'created', jid}
 """
@@ -243,8 +309,8 @@ local function adopt(sk, e, takeover)
   local id, arr = e[1], e[2]
   local f = {}
   for i = 1, #arr, 2 do f[arr[i]] = arr[i + 1] end
-  local jid, n, ticket = f['job'], f['tile'], f['ticket']
-  local jk, tk = jkey(jid), tkey(jid)
+  local jid, kind, n, ticket = f['job'], f['kind'] or 'tile', f['tile'], f['ticket']
+  local jk, tk = jkey(jid), tkey(jid, kind)
   local state = redis.call('HGET', jk, 'state')
   local ts = redis.call('HGET', tk, 's:' .. n)
   if not active(state) or redis.call('HGET', tk, 't:' .. n) ~= ticket or ts == 'done' or ts == 'failed' then
@@ -252,28 +318,28 @@ local function adopt(sk, e, takeover)
     return nil
   end
   if redis.call('SISMEMBER', jk .. ':blocklist', worker) == 1 then
-    table.insert(blocked, {sk, id, arr, jid, n})
+    table.insert(blocked, {sk, id, arr, jid, n, kind})
     return nil
   end
   local prev = redis.call('HGET', tk, 'w:' .. n)
   local attempts = redis.call('HINCRBY', tk, 'a:' .. n, 1)
   if takeover then
-    emit(jid, 'takeover', {tile = tonumber(n), worker = worker, previous = prev or cjson.null, attempt = attempts})
-    log_lines(jid, {'tile ' .. n .. ': worker ' .. (prev or '?') .. ' stopped renewing its lease; taken over by ' .. worker})
+    emit(jid, 'takeover', ev(kind, n, {worker = worker, previous = prev or cjson.null, attempt = attempts}))
+    log_lines(jid, {task_name(kind, n) .. ': worker ' .. (prev or '?') .. ' stopped renewing its lease; taken over by ' .. worker})
     if attempts > max_attempts then
       drop_entry(sk, id)
-      fail_tile(jid, n, 'tile ' .. n .. ': its worker stopped renewing the lease on each of ' .. (attempts - 1) ..
+      fail_task(jid, kind, n, task_name(kind, n) .. ': its worker stopped renewing the lease on each of ' .. (attempts - 1) ..
         ' attempts (last: ' .. (prev or '?') .. ')')
       return nil
     end
   end
   local fence = redis.call('HINCRBY', tk, 'f:' .. n, 1)
-  tile_state(jid, n, 'rendering')
+  task_state(jid, kind, n, 'rendering')
   redis.call('HSET', tk, 'w:' .. n, worker, 'ts:' .. n, NOW, 'x:' .. n, id, 'xs:' .. n, sk)
   redis.call('HDEL', tk, 'p:' .. n)
   if state == 'queued' then set_state(jid, 'running') end
-  emit(jid, 'tile', {tile = tonumber(n), state = 'rendering', worker = worker, attempt = attempts})
-  return {sk, id, jid, n, tostring(fence), tostring(attempts), ticket}
+  emit(jid, kind, ev(kind, n, {state = 'rendering', worker = worker, attempt = attempts}))
+  return {sk, id, jid, n, tostring(fence), tostring(attempts), ticket, kind}
 end
 
 local result = nil
@@ -298,7 +364,7 @@ end
 -- Tasks of jobs this worker is blocklisted for go back, behind the others.
 for _, bl in ipairs(blocked) do
   drop_entry(bl[1], bl[2])
-  redis.call('HSET', tkey(bl[4]), 'x:' .. bl[5], redis.call('XADD', bl[1], '*', unpack(bl[3])))
+  redis.call('HSET', tkey(bl[4], bl[6]), 'x:' .. bl[5], redis.call('XADD', bl[1], '*', unpack(bl[3])))
 end
 if result then return result end
 local last = redis.call('XREVRANGE', P .. ':doorbell', '+', '-', 'COUNT', 1)
@@ -306,9 +372,9 @@ return {'', last[1] and last[1][1] or '0-0'}
 """
 
 _RENEW = r"""
--- ARGV: P, worker, jid, n, fence, sk, id, progress
+-- ARGV: P, worker, jid, n, fence, sk, id, progress, kind
 local worker, jid, n, fence, sk, id, progress = ARGV[2], ARGV[3], ARGV[4], ARGV[5], ARGV[6], ARGV[7], ARGV[8]
-local tk = tkey(jid)
+local tk = tkey(jid, ARGV[9])
 if redis.call('HGET', tk, 'f:' .. n) ~= fence or not owns(sk, id, worker) then return 'lost' end
 redis.call('XCLAIM', sk, 'workers', worker, 0, id, 'JUSTID')
 if progress ~= '' then redis.call('HSET', tk, 'p:' .. n, progress) end
@@ -317,9 +383,9 @@ return 'ok'
 """
 
 _COMPLETE = r"""
--- ARGV: P, jid, n, fence, worker, seconds, finalize_ttl_ms, bucket bounds...
-local jid, n, fence, worker, seconds, ttl = ARGV[2], ARGV[3], ARGV[4], ARGV[5], tonumber(ARGV[6]), ARGV[7]
-local jk, tk = jkey(jid), tkey(jid)
+-- ARGV: P, jid, n, fence, worker, seconds, finalize_ttl_ms, kind, bucket bounds...
+local jid, n, fence, worker, seconds, ttl, kind = ARGV[2], ARGV[3], ARGV[4], ARGV[5], tonumber(ARGV[6]), ARGV[7], ARGV[8]
+local jk, tk = jkey(jid), tkey(jid, kind)
 local state = redis.call('HGET', jk, 'state')
 if not state then return {'gone'} end
 local ts = redis.call('HGET', tk, 's:' .. n)
@@ -328,21 +394,28 @@ if not active(state) then return {'gone'} end
 if ts ~= 'rendering' or redis.call('HGET', tk, 'f:' .. n) ~= fence then return {'stale'} end
 local sk, id = redis.call('HGET', tk, 'xs:' .. n), redis.call('HGET', tk, 'x:' .. n)
 if sk and id then drop_entry(sk, id) end
-tile_state(jid, n, 'done')
+task_state(jid, kind, n, 'done')
 redis.call('HSET', tk, 'te:' .. n, NOW, 'sec:' .. n, ARGV[6], 'w:' .. n, worker)
 redis.call('HDEL', tk, 'x:' .. n, 'xs:' .. n, 'p:' .. n)
-if redis.call('EXISTS', P .. ':worker:' .. worker) == 1 then
-  redis.call('HINCRBY', P .. ':worker:' .. worker, 'tiles_done', 1)
+if kind == 'tile' then
+  if redis.call('EXISTS', P .. ':worker:' .. worker) == 1 then
+    redis.call('HINCRBY', P .. ':worker:' .. worker, 'tiles_done', 1)
+  end
+  local st = P .. ':stats'
+  redis.call('HINCRBY', st, 'tiles_rendered', 1)
+  redis.call('HINCRBYFLOAT', st, 'tile_seconds_sum', ARGV[6])
+  for i = 9, #ARGV do
+    if seconds <= tonumber(ARGV[i]) then redis.call('HINCRBY', st, 'le:' .. ARGV[i], 1) end
+  end
 end
-local st = P .. ':stats'
-redis.call('HINCRBY', st, 'tiles_rendered', 1)
-redis.call('HINCRBYFLOAT', st, 'tile_seconds_sum', ARGV[6])
-for i = 8, #ARGV do
-  if seconds <= tonumber(ARGV[i]) then redis.call('HINCRBY', st, 'le:' .. ARGV[i], 1) end
+local done, total = tonumber(redis.call('HGET', jk, cfield(kind, 'done'))), total_of(jid, kind)
+emit(jid, kind, ev(kind, n, {state = 'done', worker = worker, seconds = seconds, done = done, total = total}))
+prerequisite_done(jid, kind)
+local finished = true
+for _, k in ipairs(KINDS) do
+  if tonumber(redis.call('HGET', jk, cfield(k, 'done')) or '0') < total_of(jid, k) then finished = false end
 end
-local done, total = tonumber(redis.call('HGET', jk, 'n_done')), tonumber(redis.call('HGET', jk, 'tiles'))
-emit(jid, 'tile', {tile = tonumber(n), state = 'done', worker = worker, seconds = seconds, done = done, total = total})
-if done == total and redis.call('SET', jk .. ':finalize', 'assembling', 'NX', 'PX', ttl) then
+if finished and redis.call('SET', jk .. ':finalize', 'assembling', 'NX', 'PX', ttl) then
   set_state(jid, 'assembling')
   return {'finalize', tostring(done), tostring(total)}
 end
@@ -350,10 +423,12 @@ return {'ok', tostring(done), tostring(total)}
 """
 
 _FAIL = r"""
--- ARGV: P, worker, jid, n, fence, sk, id, error, lines_json, max_attempts, blocklist_after, lease_ms
+-- ARGV: P, worker, jid, n, fence, sk, id, error, lines_json, max_attempts, blocklist_after, lease_ms, kind
 local worker, jid, n, fence, sk, id, err = ARGV[2], ARGV[3], ARGV[4], ARGV[5], ARGV[6], ARGV[7], ARGV[8]
 local lines, max_attempts, bl_after, lease_ms = cjson.decode(ARGV[9]), tonumber(ARGV[10]), tonumber(ARGV[11]), tonumber(ARGV[12])
-local jk, tk = jkey(jid), tkey(jid)
+local kind = ARGV[13]
+local name = task_name(kind, n)
+local jk, tk = jkey(jid), tkey(jid, kind)
 if redis.call('HGET', tk, 'f:' .. n) ~= fence or redis.call('HGET', tk, 's:' .. n) ~= 'rendering' then
   if owns(sk, id, worker) and not active(redis.call('HGET', jk, 'state')) then drop_entry(sk, id) end
   return 'stale'
@@ -362,13 +437,13 @@ drop_entry(sk, id)
 local attempts = tonumber(redis.call('HGET', tk, 'a:' .. n) or '1')
 redis.call('HSET', tk, 'e:' .. n, err)
 local tagged = {}
-for _, line in ipairs(lines) do table.insert(tagged, '[' .. worker .. ' tile ' .. n .. '] ' .. line) end
-table.insert(tagged, '[' .. worker .. ' tile ' .. n .. '] error: ' .. err)
+for _, line in ipairs(lines) do table.insert(tagged, '[' .. worker .. ' ' .. name .. '] ' .. line) end
+table.insert(tagged, '[' .. worker .. ' ' .. name .. '] error: ' .. err)
 log_lines(jid, tagged)
 if redis.call('EXISTS', P .. ':worker:' .. worker) == 1 then
   redis.call('HINCRBY', P .. ':worker:' .. worker, 'tiles_failed', 1)
 end
-emit(jid, 'error', {tile = tonumber(n), worker = worker, attempt = attempts, message = err})
+emit(jid, 'error', ev(kind, n, {worker = worker, attempt = attempts, message = err}))
 local blocked = false
 if redis.call('HINCRBY', jk .. ':workerfails', worker, 1) >= bl_after then
   if redis.call('SADD', jk .. ':blocklist', worker) == 1 then
@@ -377,7 +452,7 @@ if redis.call('HINCRBY', jk .. ':workerfails', worker, 1) >= bl_after then
   end
 end
 if attempts >= max_attempts then
-  fail_tile(jid, n, 'tile ' .. n .. ' failed after ' .. attempts .. ' attempts: ' .. err)
+  fail_task(jid, kind, n, name .. ' failed after ' .. attempts .. ' attempts: ' .. err)
   return 'failed'
 end
 if blocked then
@@ -386,28 +461,28 @@ if blocked then
     if redis.call('SISMEMBER', jk .. ':blocklist', w) == 0 then anyone = true end
   end
   if not anyone then
-    fail_job(jid, 'every live worker is blocklisted for this job; last error (tile ' .. n .. '): ' .. err)
+    fail_job(jid, 'every live worker is blocklisted for this job; last error (' .. name .. '): ' .. err)
     return 'failed'
   end
 end
-enqueue(jid, n, ensure_band(redis.call('HGET', jk, 'priority')))
+enqueue(jid, kind, n, ensure_band(redis.call('HGET', jk, 'priority')))
 ring()
-emit(jid, 'tile', {tile = tonumber(n), state = 'queued', reason = 'retry', attempt = attempts})
+emit(jid, kind, ev(kind, n, {state = 'queued', reason = 'retry', attempt = attempts}))
 return 'requeued'
 """
 
 _RELEASE = r"""
--- ARGV: P, worker, jid, n, fence, sk, id
-local worker, jid, n, fence, sk, id = ARGV[2], ARGV[3], ARGV[4], ARGV[5], ARGV[6], ARGV[7]
-local jk, tk = jkey(jid), tkey(jid)
+-- ARGV: P, worker, jid, n, fence, sk, id, kind
+local worker, jid, n, fence, sk, id, kind = ARGV[2], ARGV[3], ARGV[4], ARGV[5], ARGV[6], ARGV[7], ARGV[8]
+local jk, tk = jkey(jid), tkey(jid, kind)
 if not owns(sk, id, worker) then return 'stale' end
 drop_entry(sk, id)
 if not active(redis.call('HGET', jk, 'state')) then return 'dropped' end
 if redis.call('HGET', tk, 'f:' .. n) ~= fence or redis.call('HGET', tk, 's:' .. n) ~= 'rendering' then return 'stale' end
 redis.call('HINCRBY', tk, 'a:' .. n, -1)
-enqueue(jid, n, ensure_band(redis.call('HGET', jk, 'priority')))
+enqueue(jid, kind, n, ensure_band(redis.call('HGET', jk, 'priority')))
 ring()
-emit(jid, 'tile', {tile = tonumber(n), state = 'queued', reason = 'released', worker = worker})
+emit(jid, kind, ev(kind, n, {state = 'queued', reason = 'released', worker = worker}))
 return 'requeued'
 """
 
@@ -423,7 +498,7 @@ return 'ok'
 
 _RETRY = r"""
 local jid = ARGV[2]
-local jk, tk = jkey(jid), tkey(jid)
+local jk = jkey(jid)
 local state = redis.call('HGET', jk, 'state')
 if not state then return {'missing', '0'} end
 if state ~= 'failed' and state ~= 'cancelled' then return {state, '0'} end
@@ -431,14 +506,21 @@ redis.call('DEL', jk .. ':blocklist', jk .. ':workerfails')
 redis.call('HDEL', jk, 'error')
 set_state(jid, 'queued')
 local sk = ensure_band(redis.call('HGET', jk, 'priority'))
-local total = tonumber(redis.call('HGET', jk, 'tiles'))
 local count = 0
-for n = 0, total - 1 do
-  if redis.call('HGET', tk, 's:' .. n) ~= 'done' then
-    redis.call('HSET', tk, 'a:' .. n, 0)
-    redis.call('HDEL', tk, 'e:' .. n)
-    enqueue(jid, n, sk)
-    count = count + 1
+for _, kind in ipairs(KINDS) do
+  local tk = tkey(jid, kind)
+  local waits = tonumber(redis.call('HGET', jk, 'deps:' .. kind) or '0')
+  for n = 0, total_of(jid, kind) - 1 do
+    if redis.call('HGET', tk, 's:' .. n) ~= 'done' then
+      redis.call('HSET', tk, 'a:' .. n, 0)
+      redis.call('HDEL', tk, 'e:' .. n)
+      if waits > 0 then
+        task_state(jid, kind, n, 'waiting')
+      else
+        enqueue(jid, kind, n, sk)
+        count = count + 1
+      end
+    end
   end
 end
 ring()
@@ -457,7 +539,7 @@ if token and redis.call('GET', P .. ':token:' .. token) == jid then redis.call('
 purge(jid)
 redis.call('ZREM', P .. ':jobs', jid)
 redis.call('ZREM', P .. ':jobs:' .. state, jid)
-redis.call('DEL', jk, tkey(jid), jk .. ':events', jk .. ':log', jk .. ':workerfails', jk .. ':blocklist', jk .. ':finalize')
+redis.call('DEL', jk, tkey(jid, 'tile'), tkey(jid, 'photon'), jk .. ':events', jk .. ':log', jk .. ':workerfails', jk .. ':blocklist', jk .. ':finalize')
 return 'ok'
 """
 
@@ -490,8 +572,8 @@ redis.call('DEL', jk .. ':finalize')
 set_state(jid, 'running')
 local sk = ensure_band(redis.call('HGET', jk, 'priority'))
 for i = 3, #ARGV do
-  redis.call('HSET', tkey(jid), 'a:' .. ARGV[i], 0)
-  enqueue(jid, ARGV[i], sk)
+  redis.call('HSET', tkey(jid, 'tile'), 'a:' .. ARGV[i], 0)
+  enqueue(jid, 'tile', ARGV[i], sk)
 end
 ring()
 return 'ok'
@@ -529,7 +611,11 @@ _NOW = "return NOW"
 
 @dataclass(frozen=True)
 class Task:
-    """A claimed tile: what a worker renders and the fence token it reports back with."""
+    """A claimed task: what a worker renders and the fence token it reports back with.
+
+    ``kind`` is ``tile`` (``tile`` is the tile index) or ``photon`` (``tile`` is the
+    photon task's index, pass * photon_tasks + chunk).
+    """
 
     job: str
     tile: int
@@ -538,6 +624,33 @@ class Task:
     stream: str
     entry_id: str
     ticket: int
+    kind: str = "tile"
+
+    @property
+    def name(self) -> str:
+        return f"tile {self.tile}" if self.kind == "tile" else f"{self.kind} task {self.tile}"
+
+
+TASK_KINDS = ("photon", "tile")  # the Lua's KINDS: prerequisites first
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One kind of task of a job at submit: ``tasks`` of them, ``after`` the kind they wait on.
+
+    ``label`` is what the job's ``stage`` shows while these tasks run.
+    """
+
+    kind: str
+    tasks: int
+    label: str
+    after: str | None = None
+
+    def as_json(self) -> dict:
+        d: dict[str, Any] = {"kind": self.kind, "tasks": int(self.tasks), "label": self.label}
+        if self.after:
+            d["after"] = self.after
+        return d
 
 
 class QueueUnavailable(RuntimeError):
@@ -597,12 +710,31 @@ class Queue:
         return int(self._now(args=[self.prefix])) / 1000.0
 
     # -- jobs ---------------------------------------------------------------------------
-    def submit(self, job_id: str, *, priority: int, tiles: int, fields: dict[str, Any], client_token: str | None = None) -> tuple[str, bool]:
-        """Create the job and enqueue its tiles; (job id, created). An existing client token returns its job."""
+    def submit(
+        self,
+        job_id: str,
+        *,
+        priority: int,
+        tiles: int | None = None,
+        fields: dict[str, Any],
+        client_token: str | None = None,
+        stages: list[Stage] | None = None,
+    ) -> tuple[str, bool]:
+        """Create the job and enqueue its tasks; (job id, created). An existing client token returns its job.
+
+        ``stages`` (prerequisites first) gives tasks of several kinds and their
+        dependencies; the default is one stage of ``tiles`` tiles.
+        """
+        if stages is None:
+            stages = [Stage("tile", int(tiles or 0), "tiles")]
+        for st in stages:
+            if st.kind not in TASK_KINDS:
+                raise ValueError(f"unknown task kind {st.kind!r}")
         flat: list[Any] = []
         for k, v in fields.items():
             flat += [k, v]
-        status, jid = self._submit(args=[self.prefix, job_id, priority, tiles, client_token or "", *flat])
+        spec = json.dumps([st.as_json() for st in stages])
+        status, jid = self._submit(args=[self.prefix, job_id, priority, spec, client_token or "", *flat])
         return jid, status == "created"
 
     def get_job(self, job_id: str, *, tiles: bool = True) -> Job | None:
@@ -613,38 +745,48 @@ class Queue:
         p.smembers(jk + ":blocklist")
         if tiles:
             p.hgetall(jk + ":tiles")
+            p.hgetall(jk + ":photons")
         out = p.execute()
         h = out[0]
         if not h:
             return None
-        return self._job_from(h, out[1], sorted(out[2]), out[3] if tiles else None)
+        return self._job_from(h, out[1], sorted(out[2]), out[3] if tiles else None, out[4] if tiles else None)
 
-    def _job_from(self, h: dict, log: list[str], blocklist: list[str], tiles_hash: dict | None) -> Job:
+    @staticmethod
+    def _task_fields(hash_: dict, n: int) -> dict:
+        g = lambda f: hash_.get(f"{f}:{n}")  # noqa: E731
+        prog = g("p")
+        frac = None
+        if prog:
+            done, _, tot = prog.partition("/")
+            frac = int(done) / int(tot) if tot and int(tot) else None
+        return dict(
+            index=n,
+            state=g("s") or TileState.queued,
+            attempts=int(g("a") or 0),
+            worker=g("w"),
+            error=g("e"),
+            seconds=float(g("sec")) if g("sec") else None,
+            started_at=_ms_to_s(g("ts")),
+            finished_at=_ms_to_s(g("te")),
+            progress=frac,
+        )
+
+    def _job_from(self, h: dict, log: list[str], blocklist: list[str], tiles_hash: dict | None, photons_hash: dict | None = None) -> Job:
         total = int(h.get("tiles", 0))
         counts = TileCounts(total=total, **{s.value: max(0, int(h.get(f"n_{s.value}", 0))) for s in TileState})
-        tiles = None
+        n_photon = int(h.get("photon_tasks", 0))
+        photon_counts = None
+        if n_photon:
+            photon_counts = TileCounts(total=n_photon, **{s.value: max(0, int(h.get(f"photon_n_{s.value}", 0))) for s in TileState})
+        tiles = photon_tasks = None
         if tiles_hash is not None:
-            tiles = []
-            for n in range(total):
-                g = lambda f: tiles_hash.get(f"{f}:{n}")  # noqa: E731
-                prog = g("p")
-                frac = None
-                if prog:
-                    done, _, tot = prog.partition("/")
-                    frac = int(done) / int(tot) if tot and int(tot) else None
-                tiles.append(
-                    TileInfo(
-                        index=n,
-                        state=g("s") or TileState.queued,
-                        attempts=int(g("a") or 0),
-                        worker=g("w"),
-                        error=g("e"),
-                        seconds=float(g("sec")) if g("sec") else None,
-                        started_at=_ms_to_s(g("ts")),
-                        finished_at=_ms_to_s(g("te")),
-                        progress=frac,
-                    )
-                )
+            tiles = [TileInfo(**self._task_fields(tiles_hash, n)) for n in range(total)]
+        if photons_hash is not None and n_photon:
+            chunks = max(1, int(h.get("photon_chunks", 1)))
+            photon_tasks = [
+                PhotonTaskInfo(pass_index=n // chunks, chunk=n % chunks, **self._task_fields(photons_hash, n)) for n in range(n_photon)
+            ]
         rs = h.get("render_seconds")
         return Job(
             id=h["id"],
@@ -658,6 +800,8 @@ class Queue:
             spp=int(h.get("spp", 0)),
             tile_size=int(h.get("tile_size", 0)),
             counts=counts,
+            stage=h.get("stage") or None,
+            photon_counts=photon_counts,
             created_at=_ms_to_s(h.get("created_at")) or 0.0,
             **{f"{s.value}_at": _ms_to_s(h.get(f"{s.value}_at")) for s in JobState},
             error=h.get("error"),
@@ -665,6 +809,7 @@ class Queue:
             blocklist=blocklist,
             render_seconds=float(rs) if rs else None,
             tiles=tiles,
+            photon_tasks=photon_tasks,
         )
 
     def list_jobs(self, *, state: JobState | None = None, limit: int = 50, cursor: int | None = None) -> JobList:
@@ -700,8 +845,8 @@ class Queue:
         res = self._claim(args=[self.prefix, worker, self.lease_ms, self.max_attempts, scan])
         if res[0] == "":
             return None, res[1]
-        sk, eid, jid, n, fence, attempts, ticket = res
-        return Task(jid, int(n), int(fence), int(attempts), sk, eid, int(ticket)), ""
+        sk, eid, jid, n, fence, attempts, ticket, kind = res
+        return Task(jid, int(n), int(fence), int(attempts), sk, eid, int(ticket), kind), ""
 
     def wait_for_work(self, after: str, timeout: float) -> bool:
         """Block until the doorbell rings after ``after`` (or the timeout); True if it rang."""
@@ -710,7 +855,7 @@ class Queue:
 
     def renew(self, worker: str, task: Task, progress: str = "") -> str:
         """Extend the lease: 'ok', 'cancelled' (job no longer active) or 'lost' (taken over)."""
-        return self._renew(args=[self.prefix, worker, task.job, task.tile, task.fence, task.stream, task.entry_id, progress])
+        return self._renew(args=[self.prefix, worker, task.job, task.tile, task.fence, task.stream, task.entry_id, progress, task.kind])
 
     def fail(self, worker: str, task: Task, error: str, log_lines: list[str]) -> str:
         """Report a failed tile: 'requeued', 'failed' (the job failed) or 'stale'."""
@@ -718,13 +863,13 @@ class Queue:
             args=[
                 self.prefix, worker, task.job, task.tile, task.fence, task.stream, task.entry_id,
                 error[:4000], json.dumps([line[:500] for line in log_lines[-40:]]),
-                self.max_attempts, self.blocklist_failures, self.lease_ms,
+                self.max_attempts, self.blocklist_failures, self.lease_ms, task.kind,
             ]
         )
 
     def release(self, worker: str, task: Task) -> str:
         """Give a task back unfinished (shutdown, cancel): 'requeued', 'dropped' or 'stale'."""
-        return self._release(args=[self.prefix, worker, task.job, task.tile, task.fence, task.stream, task.entry_id])
+        return self._release(args=[self.prefix, worker, task.job, task.tile, task.fence, task.stream, task.entry_id, task.kind])
 
     def heartbeat(self, worker: str, info: dict[str, Any]) -> None:
         flat: list[Any] = []
@@ -768,20 +913,28 @@ class Queue:
         return out
 
     # -- API side: results and assembly -----------------------------------------------------
-    def tile_fence(self, job_id: str, tile: int) -> tuple[str | None, int | None]:
-        """(tile state, current fence) — a cheap check before storing an upload."""
-        s, f = self.r.hmget(self._k("job", job_id, "tiles"), [f"s:{tile}", f"f:{tile}"])
+    def tile_fence(self, job_id: str, tile: int, kind: str = "tile") -> tuple[str | None, int | None]:
+        """(task state, current fence) — a cheap check before storing an upload."""
+        s, f = self.r.hmget(self._k("job", job_id, f"{kind}s"), [f"s:{tile}", f"f:{tile}"])
         return s, int(f) if f else None
 
-    def complete(self, job_id: str, tile: int, fence: int, worker: str, seconds: float) -> tuple[str, int, int]:
-        """Mark a stored tile done and XACK it: ('ok' | 'finalize' | 'duplicate' | 'stale' | 'gone', done, total).
+    def complete(self, job_id: str, tile: int, fence: int, worker: str, seconds: float, kind: str = "tile") -> tuple[str, int, int]:
+        """Mark a stored task done and XACK it: ('ok' | 'finalize' | 'duplicate' | 'stale' | 'gone', done, total).
 
-        'finalize' is returned to exactly one caller per job: it must assemble the frame.
+        done and total count the tasks of ``kind``. 'finalize' is returned to exactly
+        one caller per job: it must assemble the frame. Completing the last task of a
+        kind that others wait on enqueues those (in the same script).
         """
         res = self._complete(
-            args=[self.prefix, job_id, tile, fence, worker, repr(float(seconds)), self.lease_ms, *TILE_SECONDS_BUCKETS]
+            args=[self.prefix, job_id, tile, fence, worker, repr(float(seconds)), self.lease_ms, kind, *TILE_SECONDS_BUCKETS]
         )
         return res[0], int(res[1]) if len(res) > 1 else 0, int(res[2]) if len(res) > 2 else 0
+
+    def task_states(self, job_id: str, kind: str, indices: list[int]) -> list[str | None]:
+        """The states of tasks ``indices`` of ``kind`` (None: no such task)."""
+        if not indices:
+            return []
+        return self.r.hmget(self._k("job", job_id, f"{kind}s"), [f"s:{n}" for n in indices])
 
     def done_tiles(self, job_id: str, total: int) -> list[int]:
         states = self.r.hmget(self._k("job", job_id, "tiles"), [f"s:{n}" for n in range(total)]) if total else []
@@ -833,6 +986,39 @@ class Queue:
             "workers_alive": int(alive),
             "queue_depth": depth,
         }
+
+    # -- per-client accounting (the API's limit on queued jobs per client) -----------------
+    def _script(self, name: str, body: str):
+        script = getattr(self, name, None)
+        if script is None:
+            script = self.r.register_script(_PRELUDE + body)
+            setattr(self, name, script)
+        return script
+
+    def active_jobs_of(self, owner: str) -> int:
+        """Jobs of ``owner`` still queued or running (the others leave its set as they are counted)."""
+        return int(self._script("_owned_count", _OWNED_COUNT)(args=[self.prefix, owner]))
+
+    def own(self, job_id: str, owner: str | None = None) -> None:
+        """Count the job against ``owner`` (None: the ``owner`` field it was submitted with; retry)."""
+        self._script("_own", _OWN)(args=[self.prefix, job_id, owner or ""])
+
+
+_OWNED_COUNT = r"""
+local k = P .. ':owner:' .. ARGV[2]
+local n = 0
+for _, jid in ipairs(redis.call('SMEMBERS', k)) do
+  if active(redis.call('HGET', jkey(jid), 'state')) then n = n + 1 else redis.call('SREM', k, jid) end
+end
+return n
+"""
+
+_OWN = r"""
+local jid, owner = ARGV[2], ARGV[3]
+if owner == '' then owner = redis.call('HGET', jkey(jid), 'owner') end
+if owner then redis.call('SADD', P .. ':owner:' .. owner, jid) end
+return 1
+"""
 
 
 class AsyncEvents:

@@ -122,7 +122,12 @@ class Scene(ContractModel):
 
 def validate_scene(data: Any, limits: Limits = DEFAULT_LIMITS) -> Scene:
     """Parse and check a scene; raise `SceneError` whose messages name the wrong field."""
-    if isinstance(data, (str, bytes, bytearray)):
+    if isinstance(data, (bytes, bytearray)):
+        try:
+            data = bytes(data).decode("utf-8")
+        except UnicodeDecodeError as e:
+            raise SceneError([f"scene is not UTF-8 text (byte {e.start}: {e.reason})"]) from None
+    if isinstance(data, str):
         try:
             data = json.loads(data)
         except json.JSONDecodeError as e:

@@ -13,9 +13,10 @@ from fastapi.responses import FileResponse
 
 from ...jobs import AssetInfo
 from ...storage import TooLarge
-from ..deps import ApiError, Farm, error_responses, get_farm, require_client
+from ..deps import ApiError, Farm, error_responses, get_farm, require_client, require_reader
 
-router = APIRouter(prefix="/v1/assets", tags=["assets"], dependencies=[Depends(require_client)])
+# Clients upload; clients and workers (which fetch a job's meshes and grids) read.
+router = APIRouter(prefix="/v1/assets", tags=["assets"])
 
 SHA_PATTERN = "^[0-9a-f]{64}$"
 ShaPath = Path(..., pattern=SHA_PATTERN, description="lowercase hex sha256 of the asset's bytes")
@@ -32,6 +33,7 @@ _BODY = {
     "",
     status_code=201,
     response_model=AssetInfo,
+    dependencies=[Depends(require_client)],
     openapi_extra=_BODY,
     responses={200: {"model": AssetInfo, "description": "already stored"}, **error_responses(401, 411, 413, 422, 503)},
 )
@@ -64,6 +66,7 @@ async def upload_asset(
 @router.get(
     "/{sha256}",
     response_class=FileResponse,
+    dependencies=[Depends(require_reader)],
     responses={200: {"content": {"application/octet-stream": {}}}, **error_responses(401, 404, 422)},
 )
 def get_asset(sha256: str = ShaPath, farm: Farm = Depends(get_farm)):
@@ -72,7 +75,7 @@ def get_asset(sha256: str = ShaPath, farm: Farm = Depends(get_farm)):
     return FileResponse(farm.storage.asset_path(sha256), media_type="application/octet-stream")
 
 
-@router.head("/{sha256}", responses=error_responses(401, 404, 422))
+@router.head("/{sha256}", dependencies=[Depends(require_reader)], responses=error_responses(401, 404, 422))
 def head_asset(sha256: str = ShaPath, farm: Farm = Depends(get_farm)) -> Response:
     if not farm.storage.has_asset(sha256):
         raise ApiError(404, f"asset {sha256} not found")

@@ -7,7 +7,7 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel
 
 from ... import __version__
-from ..deps import Farm, get_farm
+from ..deps import Farm, error_responses, get_farm, require_reader
 
 router = APIRouter(tags=["health"])
 
@@ -24,7 +24,7 @@ def healthz() -> Health:
     return Health(status="ok")
 
 
-@router.get("/readyz", response_model=Health, responses={503: {"model": Health}})
+@router.get("/readyz", response_model=Health, dependencies=[Depends(require_reader)], responses={503: {"model": Health}, **error_responses(401)})
 def readyz(farm: Farm = Depends(get_farm)):
     try:
         redis_ok = farm.queue.ping()

@@ -17,13 +17,16 @@ from collections import OrderedDict
 
 from fastapi import APIRouter, Depends, Path, Query, Request, Response
 
-from ...jobs import DEFAULT_PRIORITY, MAX_PRIORITY, MIN_PRIORITY, Job, JobList, JobState, SubmitResult
+from ...jobs import DEFAULT_PRIORITY, MAX_PRIORITY, MIN_PRIORITY, Job, JobList, JobStage, JobState, SubmitResult
+from ...protocol.queue import Stage
 from ...scene import Scene, SceneError, tile_grid, validate_scene
 from ...scene.meshfile import MeshFileError, load_mesh
 from ...scene.volumefile import grid_problem
-from ..deps import ApiError, Farm, error_responses, get_farm, require_client
+from ..deps import ApiError, Farm, client_identity, error_responses, get_farm, require_client, require_reader
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(require_client)])
+# What a worker reads to render (the scene) takes either token.
+reader_router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(require_reader)])
 
 JOB_PATTERN = "^[0-9a-z]{6,32}$"
 JobPath = Path(..., pattern=JOB_PATTERN, description="job id")
@@ -102,7 +105,7 @@ def _job_or_404(farm: Farm, job_id: str, tiles: bool = True) -> Job:
     openapi_extra=_SCENE_BODY,
     responses={
         200: {"model": SubmitResult, "description": "the client token named a job submitted before"},
-        **error_responses(401, 409, 413, 422, 503),
+        **error_responses(401, 409, 413, 422, 429, 503),
     },
 )
 async def submit_job(
@@ -126,14 +129,35 @@ async def submit_job(
             raise ApiError(413, f"scene exceeds the limit of {limit} bytes (max_scene_bytes)")
     from starlette.concurrency import run_in_threadpool
 
-    return await run_in_threadpool(_submit, farm, bytes(body), priority, client_token, response)
+    return await run_in_threadpool(_submit, farm, bytes(body), priority, client_token, response, client_identity(request))
 
 
-def _submit(farm: Farm, body: bytes, priority: int, client_token: str | None, response: Response) -> SubmitResult:
+# Count and submit under one lock, so that one API process never lets a client past its limit.
+_owner_lock = threading.Lock()
+
+
+def _check_queued_limit(farm: Farm, owner: str) -> None:
+    limit = farm.settings.max_queued_jobs_per_client
+    active = farm.queue.active_jobs_of(owner)
+    if active >= limit:
+        raise ApiError(
+            429,
+            f"max_queued_jobs_per_client: this client has {active} queued or running jobs, the limit is {limit}; "
+            "wait for some to finish or cancel them",
+            headers={"Retry-After": "5"},
+        )
+
+
+def _submit(farm: Farm, body: bytes, priority: int, client_token: str | None, response: Response, owner: str) -> SubmitResult:
     if not body.strip():
         raise ApiError(422, "body: a scene (JSON) is required")
+    _check_queued_limit(farm, owner)  # early: a client over its limit costs no validation
     try:
-        scene = validate_scene(body, farm.settings.limits)
+        text = body.decode("utf-8")  # JSON is UTF-8; json.loads would raise UnicodeDecodeError (a 500)
+    except UnicodeDecodeError as e:
+        raise ApiError(422, "the scene is invalid", [f"body: not UTF-8 text (byte {e.start}: {e.reason})"]) from None
+    try:
+        scene = validate_scene(text, farm.settings.limits)
     except SceneError as e:
         raise ApiError(422, "the scene is invalid", e.messages) from None
     errors = _check_farm_scene(scene, farm)
@@ -149,17 +173,38 @@ def _submit(farm: Farm, body: bytes, priority: int, client_token: str | None, re
         "height": scene.film.height,
         "spp": scene.integrator.spp,
         "tile_size": scene.film.tile_size,
+        "owner": owner,
     }
-    jid, created = farm.queue.submit(job_id, priority=priority, tiles=len(tiles), fields=fields, client_token=client_token)
+    stages, n_photon = _stages(scene, len(tiles), fields)
+    with _owner_lock:
+        _check_queued_limit(farm, owner)
+        jid, created = farm.queue.submit(job_id, priority=priority, stages=stages, fields=fields, client_token=client_token)
+        if created:
+            farm.queue.own(jid, owner)
     if not created:
         farm.storage.delete_job(job_id)
         existing = _job_or_404(farm, jid, tiles=False)
         if existing.scene_sha256 != fields["scene_sha256"] or existing.priority != priority:
             raise ApiError(409, f"client_token: already used by job {jid} for a different scene or priority")
         response.status_code = 200
-        return SubmitResult(id=jid, state=existing.state, tiles=existing.counts.total, created=False)
+        n_existing = existing.photon_counts.total if existing.photon_counts else 0
+        return SubmitResult(id=jid, state=existing.state, tiles=existing.counts.total, photon_tasks=n_existing, created=False)
     response.headers["Location"] = f"/v1/jobs/{jid}"
-    return SubmitResult(id=jid, state=JobState.queued, tiles=len(tiles), created=True)
+    return SubmitResult(id=jid, state=JobState.queued, tiles=len(tiles), photon_tasks=n_photon, created=True)
+
+
+def _stages(scene: Scene, n_tiles: int, fields: dict) -> tuple[list[Stage], int]:
+    """The job's task kinds: a photon job's gather tiles wait on its passes x photon_tasks photon tasks."""
+    integ = scene.integrator
+    if integ.type != "photon":
+        return [Stage("tile", n_tiles, JobStage.tiles.value)], 0
+    n_photon = integ.passes * integ.photon_tasks
+    fields["photon_chunks"] = integ.photon_tasks
+    fields["photon_passes"] = integ.passes
+    return [
+        Stage("photon", n_photon, JobStage.photons.value),
+        Stage("tile", n_tiles, JobStage.gather.value, after="photon"),
+    ], n_photon
 
 
 @router.get("", response_model=JobList, responses=error_responses(401, 422, 503))
@@ -177,7 +222,7 @@ def get_job(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Job:
     return _job_or_404(farm, job_id)
 
 
-@router.get(
+@reader_router.get(
     "/{job_id}/scene",
     responses={200: {"content": {"application/json": {"schema": {"$ref": "#/components/schemas/Scene"}}}}, **error_responses(401, 404, 422)},
 )
@@ -205,6 +250,7 @@ def retry_job(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Job:
         raise ApiError(404, f"job {job_id} not found")
     if status != "ok":
         raise ApiError(409, f"job {job_id} is {status}; only failed or cancelled jobs can be retried")
+    farm.queue.own(job_id)  # queued again: it counts against its client's limit
     return _job_or_404(farm, job_id, tiles=False)
 
 

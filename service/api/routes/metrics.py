@@ -8,9 +8,9 @@ from prometheus_client import CONTENT_TYPE_LATEST, CollectorRegistry, generate_l
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, HistogramMetricFamily
 
 from ...protocol.queue import Queue
-from ..deps import Farm, get_farm
+from ..deps import Farm, error_responses, get_farm, require_client
 
-router = APIRouter(tags=["metrics"])
+router = APIRouter(tags=["metrics"], dependencies=[Depends(require_client)])
 
 
 class FarmCollector:
@@ -38,6 +38,6 @@ def registry_for(queue: Queue) -> CollectorRegistry:
     return registry
 
 
-@router.get("/metrics", response_class=Response, responses={200: {"content": {"text/plain": {}}}})
+@router.get("/metrics", response_class=Response, responses={200: {"content": {"text/plain": {}}}, **error_responses(401)})
 def metrics(farm: Farm = Depends(get_farm)) -> Response:
     return Response(generate_latest(registry_for(farm.queue)), media_type=CONTENT_TYPE_LATEST)

@@ -1,0 +1,88 @@
+"""schemathesis against openapi.yaml, over real HTTP to a live farm (real redis-server,
+real uvicorn, no workers): for every operation, a bounded number of generated requests,
+valid and invalid, and each response must be no 5xx, a documented status code, a
+documented content type, and a body that matches the documented schema.
+
+The farm runs without tokens so that the generated requests reach the routes' own
+validation (with tokens they would all stop at 401; test_auth covers that side).
+"""
+
+from __future__ import annotations
+
+import os
+import zlib
+
+import pytest
+
+schemathesis = pytest.importorskip("schemathesis", reason="pip install schemathesis (the test extra)")
+
+from hypothesis import HealthCheck, Phase, settings  # noqa: E402
+from schemathesis.checks import not_a_server_error  # noqa: E402
+from schemathesis.specs.openapi.checks import (  # noqa: E402
+    content_type_conformance,
+    response_schema_conformance,
+    status_code_conformance,
+)
+
+from farm_fixtures import REPO, start_farm, tiny_scene  # noqa: E402
+
+schemathesis.serializer.alias("image/x-exr", "application/octet-stream")  # tile uploads: bytes as generated
+schema = schemathesis.openapi.from_path(str(REPO / "openapi.yaml"))
+CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_schema_conformance]
+
+
+@pytest.fixture(scope="module")
+def farm(tmp_path_factory):
+    with start_farm(tmp_path_factory.mktemp("fuzz"), workers=1, max_upload_bytes=256 * 1024) as f:
+        # Real state for generated requests to meet: a done job (image, tiles, preview) and a
+        # cancelled one. Then the worker stops, so that no generated scene is ever rendered
+        # (and both event streams end at once, after their snapshot).
+        f.wait_workers(1)
+        done = f.client.submit(tiny_scene(width=16, height=16, spp=1, name="fuzz done"))["id"]
+        f.wait_job(done, timeout=300)  # done (or failed, if the renderer is broken: real state either way)
+        f.workers[0].terminate()
+        f.workers[0].wait(15)
+        cancelled = f.client.submit(tiny_scene(name="fuzz cancelled"))["id"]
+        f.client.cancel(cancelled)
+        f.real_jobs = [done, cancelled]
+        yield f
+
+
+# CLFARM_FUZZ_EXAMPLES=200 CLFARM_FUZZ_RANDOM=1 digs deeper (minutes); the default is quick and repeatable.
+EXAMPLES = int(os.environ.get("CLFARM_FUZZ_EXAMPLES", "20"))
+RANDOM = os.environ.get("CLFARM_FUZZ_RANDOM", "") not in ("", "0")
+
+
+@schema.parametrize()
+@settings(
+    max_examples=EXAMPLES,
+    deadline=None,
+    derandomize=not RANDOM,  # the same examples every run: a failure reproduces
+    phases=[Phase.explicit, Phase.generate, Phase.target, Phase.shrink],
+    suppress_health_check=list(HealthCheck),
+)
+def test_api_conforms_to_openapi_yaml(case, farm):
+    params = case.path_parameters or {}
+    if isinstance(params.get("job_id"), str):
+        # A third of the cases ask about the done job, a third about the cancelled one.
+        pick = zlib.crc32(params["job_id"].encode()) % 3
+        if pick:
+            params["job_id"] = farm.real_jobs[pick - 1]
+    case.call_and_validate(base_url=farm.url, checks=CHECKS, timeout=30)
+
+
+@pytest.fixture(scope="module")
+def token_farm(tmp_path_factory):
+    with start_farm(tmp_path_factory.mktemp("fuzz-tokens"), workers=0, token="fuzz-client", worker_token="fuzz-worker") as f:
+        yield f
+
+
+# POST /v1/jobs is left out here: its Scene bodies are the slow part to generate, and the
+# test above covers it; what differs with tokens is the same for every route.
+@schema.exclude(method="POST", path="/v1/jobs").parametrize()
+@settings(max_examples=5, deadline=None, derandomize=not RANDOM, phases=[Phase.explicit, Phase.generate],
+          suppress_health_check=list(HealthCheck))
+def test_api_with_tokens_conforms_too(case, token_farm):
+    """With tokens on, the 401s and 403s (a client token on worker routes) are documented, bodies included."""
+    case.call_and_validate(base_url=token_farm.url, checks=CHECKS, timeout=30,
+                           headers={"Authorization": "Bearer fuzz-client"})
