@@ -1,14 +1,16 @@
 """The farm's overhead and dispatch rate.
 
-``python -m bench.farm [--spp 16] [--size 512] [--tiles 20000]`` prints:
+``python -m bench.farm [--spp 16] [--size 512] [--tiles 20000] [--tile-sizes 32 64]`` prints:
 
 1. The Cornell box at SIZE×SIZE rendered in-process (`render_frame`, in a
    subprocess of its own, after a warm-up that pays the program build) vs
    through a local farm (private Redis, the API, 1 and then 2 workers; wall
    time from submit to the final EXR being ready, after a warm-up job):
-   overhead % (target ≤ 10 % with 2 workers) and 1 vs 2 workers. On a
-   2-core machine two workers share the same cores, so 2 workers cannot be
-   faster than one; the figure shows what the farm's bookkeeping costs.
+   overhead % (target ≤ 10 % with 2 workers) and 1 vs 2 workers, for each
+   tile size (the per-tile costs make the overhead depend on the tile count).
+   On a 2-core machine two workers share the same cores (the local farm gives
+   each PoCL cores/workers threads), so 2 workers cannot be faster than one;
+   the figure shows what the farm's bookkeeping costs.
 2. Dispatch through one Redis: TILES tasks enqueued in one submit and
    claimed + completed by 1 and 2 consumer processes running the queue
    protocol's scripts (no rendering, no HTTP): tiles/s (target ≥ 500/s).
@@ -137,18 +139,24 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--spp", type=int, default=16)
     ap.add_argument("--tiles", type=int, default=20000)
     ap.add_argument("--tiny", type=int, default=128, help="film edge of the tiny-tile end-to-end run")
+    ap.add_argument("--tile-sizes", type=int, nargs="+", default=[32, 64])
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="clfarm-bench-") as t:
         tmp = Path(t)
-        scene = cornell(args.size, args.spp)
-        ref = in_process(scene)
-        print(f"device: {ref['device']}")
-        print(f"cornell box {args.size}x{args.size}, {args.spp} spp, tiles 32x32:")
-        print(f"  in-process render_frame      {ref['seconds']:8.2f} s")
-        farm = {w: through_farm(scene, w, tmp) for w in (1, 2)}
-        for w, s in farm.items():
-            print(f"  farm, {w} worker(s)            {s:8.2f} s   overhead {100 * (s / ref['seconds'] - 1):+6.1f} %")
-        print(f"  2 workers vs 1: {farm[1] / farm[2]:.2f}x")
+        # Per-tile costs (claim, EXR encode, upload, store, complete) are paid per tile while
+        # the cores are busy rendering, so the overhead depends on the tile count: both shown.
+        for tile in args.tile_sizes:
+            scene = cornell(args.size, args.spp, tile)
+            ref = in_process(scene)
+            if tile == args.tile_sizes[0]:
+                print(f"device: {ref['device']}")
+            n_tiles = -(-args.size // tile) ** 2
+            print(f"cornell box {args.size}x{args.size}, {args.spp} spp, tiles {tile}x{tile} ({n_tiles} tiles):")
+            print(f"  in-process render_frame      {ref['seconds']:8.2f} s")
+            farm = {w: through_farm(scene, w, tmp / f"t{tile}") for w in (1, 2)}
+            for w, s in farm.items():
+                print(f"  farm, {w} worker(s)            {s:8.2f} s   overhead {100 * (s / ref['seconds'] - 1):+6.1f} %")
+            print(f"  2 workers vs 1: {farm[1] / farm[2]:.2f}x")
         print(f"dispatch through one Redis ({args.tiles} tasks, claim + complete scripts, no render):")
         for c in (1, 2):
             print(f"  {c} consumer(s)                {dispatch(args.tiles, c, tmp):8.0f} tiles/s")
