@@ -27,7 +27,8 @@ import shutil
 from pathlib import Path
 from typing import AsyncIterator
 
-SHA256 = re.compile(r"^[0-9a-f]{64}$")
+from .scene.types import SHA256
+
 JOB_ID = re.compile(r"^[0-9a-z]{6,32}$")
 
 

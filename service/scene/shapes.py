@@ -20,18 +20,16 @@ around.
 
 from __future__ import annotations
 
-import re
 from typing import Annotated, Literal, Union
 
 import numpy as np
-from pydantic import Discriminator, Field, Tag, ValidationInfo, field_validator, model_validator
+from pydantic import Discriminator, Field, Tag, ValidationInfo, model_validator
 
 from .limits import limits_of
 from .materials import Material
 from .transforms import TransformStep, compose
-from .types import RGB, ContractModel, Vec3
+from .types import RGB, ContractModel, Sha256, Vec3, external_format
 
-SHA256 = re.compile(r"^[0-9a-f]{64}$")
 
 
 class ShapeBase(ContractModel):
@@ -58,28 +56,15 @@ class Mesh(ShapeBase):
     indices: list[tuple[int, int, int]] | None = None
     normals: list[Vec3] | None = Field(default=None, description="per-vertex normals (smooth shading)")
     file: str | None = Field(default=None, max_length=4096, description="OBJ or PLY path, relative to the scene file")
-    asset: str | None = Field(default=None, description="sha256 of an uploaded OBJ or PLY asset")
+    asset: Sha256 | None = Field(default=None, description="sha256 of an uploaded OBJ or PLY asset")
     format: Literal["obj", "ply"] | None = Field(default=None, description="file format of `file` or `asset`")
-
-    @field_validator("asset")
-    @classmethod
-    def _sha256(cls, v: str | None) -> str | None:
-        if v is not None and not SHA256.match(v):
-            raise ValueError("must be a lowercase hex sha256 (64 characters)")
-        return v
 
     @model_validator(mode="after")
     def _check(self, info: ValidationInfo) -> "Mesh":
         sources = [self.vertices is not None, self.file is not None, self.asset is not None]
         if sum(sources) != 1:
             raise ValueError("give exactly one of vertices+indices, file or asset")
-        if self.asset is not None and self.format is None:
-            raise ValueError("format: is required with asset (obj or ply)")
-        if self.file is not None and self.format is None:
-            suffix = self.file.rsplit(".", 1)[-1].lower() if "." in self.file else ""
-            if suffix not in ("obj", "ply"):
-                raise ValueError("file: must end in .obj or .ply, or give format")
-            self.format = suffix  # type: ignore[assignment]
+        self.format = external_format(self.file, self.asset, self.format, ("obj", "ply"))  # type: ignore[assignment]
         if self.vertices is not None:
             limits = limits_of(info)
             if self.indices is None or len(self.indices) == 0:

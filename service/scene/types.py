@@ -9,6 +9,7 @@ clear error instead of a silently ignored setting.
 from __future__ import annotations
 
 import math
+import re
 from typing import Annotated, Any
 
 from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict
@@ -62,3 +63,37 @@ def _unit_interval(value: tuple[float, ...]) -> tuple[float, ...]:
 
 Albedo = Annotated[RGB, AfterValidator(_unit_interval)]
 """A reflectance: linear RGB, each component in [0, 1]."""
+
+
+SHA256 = re.compile(r"^[0-9a-f]{64}$")
+
+
+def _sha256(value: str) -> str:
+    if not SHA256.match(value):
+        raise ValueError("must be a lowercase hex sha256 (64 characters)")
+    return value
+
+
+Sha256 = Annotated[str, AfterValidator(_sha256)]
+"""The content address of an uploaded asset."""
+
+
+def external_format(file: str | None, asset: str | None, format: str | None, allowed: tuple[str, ...]) -> str | None:
+    """The format of a file or asset a scene names: as given, or from the file's suffix.
+
+    Raises with the sub-field named: an asset needs ``format``; a file whose
+    suffix is not one of ``allowed`` needs it too.
+    """
+    if format is not None:
+        return format
+    def either(names):
+        return ", ".join(names[:-1]) + f" or {names[-1]}"
+
+    if asset is not None:
+        raise ValueError(f"format: is required with asset ({either(allowed)})")
+    if file is not None:
+        suffix = file.rsplit(".", 1)[-1].lower() if "." in file else ""
+        if suffix not in allowed:
+            raise ValueError(f"file: must end in {either(['.' + a for a in allowed])}, or give format")
+        return suffix
+    return None

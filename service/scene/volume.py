@@ -49,17 +49,15 @@ point light, a headlight (``E = 1`` from the eye). The volume casts no shadows.
 from __future__ import annotations
 
 import math
-import re
 from typing import Annotated, Literal, Union
 
 import numpy as np
-from pydantic import Discriminator, Field, Tag, ValidationInfo, field_validator, model_validator
+from pydantic import Discriminator, Field, Tag, ValidationInfo, model_validator
 
 from .limits import limits_of
 from .transforms import TransformStep, compose
-from .types import ContractModel, Vec3
+from .types import ContractModel, Sha256, Vec3, external_format
 
-SHA256 = re.compile(r"^[0-9a-f]{64}$")
 
 # A ray may take at most this many steps through the bounds (diagonal / step):
 # a guard against a tiny step that would keep a worker on one tile for hours.
@@ -190,7 +188,7 @@ class VolumeShading(ContractModel):
 
 class Volume(ContractModel):
     file: str | None = Field(default=None, max_length=4096, description="grid file, relative to the scene file")
-    asset: str | None = Field(default=None, description="sha256 of an uploaded grid file")
+    asset: Sha256 | None = Field(default=None, description="sha256 of an uploaded grid file")
     format: Literal["npy", "raw", "nrrd"] | None = Field(default=None, description="file format of `file` or `asset`")
     dims: tuple[int, int, int] | None = Field(default=None, description="raw only: [nx, ny, nz]")
     dtype: Literal["uint8", "int8", "uint16", "int16", "uint32", "int32", "float32", "float64"] | None = Field(
@@ -206,24 +204,11 @@ class Volume(ContractModel):
     early_termination: float = Field(default=0.99, gt=0.0, le=1.0, description="stop at this accumulated opacity")
     shading: VolumeShading | None = Field(default=None, description="gradient Blinn-Phong lighting")
 
-    @field_validator("asset")
-    @classmethod
-    def _sha256(cls, v: str | None) -> str | None:
-        if v is not None and not SHA256.match(v):
-            raise ValueError("must be a lowercase hex sha256 (64 characters)")
-        return v
-
     @model_validator(mode="after")
     def _check(self, info: ValidationInfo) -> "Volume":
         if (self.file is None) == (self.asset is None):
             raise ValueError("give exactly one of file or asset")
-        if self.asset is not None and self.format is None:
-            raise ValueError("format: is required with asset (npy, raw or nrrd)")
-        if self.file is not None and self.format is None:
-            suffix = self.file.rsplit(".", 1)[-1].lower() if "." in self.file else ""
-            if suffix not in ("npy", "raw", "nrrd"):
-                raise ValueError("file: must end in .npy, .raw or .nrrd, or give format")
-            self.format = suffix  # type: ignore[assignment]
+        self.format = external_format(self.file, self.asset, self.format, ("npy", "raw", "nrrd"))  # type: ignore[assignment]
         if self.format == "raw":
             if self.dims is None:
                 raise ValueError("dims: is required with format raw ([nx, ny, nz])")
