@@ -22,6 +22,7 @@ from ...protocol.queue import Stage
 from ...scene import Scene, SceneError, tile_grid, validate_scene
 from ...scene.meshfile import MeshFileError, load_mesh
 from ...scene.volumefile import grid_problem
+from ..uploads import read_body
 from ..deps import ApiError, Farm, client_identity, error_responses, get_farm, require_client, require_reader
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(require_client)])
@@ -118,18 +119,10 @@ async def submit_job(
     ),
     farm: Farm = Depends(get_farm),
 ) -> SubmitResult:
-    limit = farm.settings.max_scene_bytes
-    length = request.headers.get("content-length")
-    if length is not None and length.isdigit() and int(length) > limit:
-        raise ApiError(413, f"scene of {length} bytes exceeds the limit of {limit} bytes (max_scene_bytes)")
-    body = bytearray()
-    async for chunk in request.stream():
-        body += chunk
-        if len(body) > limit:
-            raise ApiError(413, f"scene exceeds the limit of {limit} bytes (max_scene_bytes)")
+    body = await read_body(request, farm.settings.max_scene_bytes, "scene", " (max_scene_bytes)")
     from starlette.concurrency import run_in_threadpool
 
-    return await run_in_threadpool(_submit, farm, bytes(body), priority, client_token, response, client_identity(request))
+    return await run_in_threadpool(_submit, farm, body, priority, client_token, response, client_identity(request))
 
 
 # Count and submit under one lock, so that one API process never lets a client past its limit.

@@ -29,6 +29,7 @@ from starlette.concurrency import run_in_threadpool
 
 from ...jobs import TileState
 from ...protocol.photons import PhotonUploadError, check_photon_upload, concat_photon_lists, max_upload_bytes
+from ..uploads import fence_is_current, read_body
 from ..deps import ApiError, Farm, error_responses, get_farm, require_reader, require_worker
 from .jobs import JobPath, _job_or_404
 from .results import UploadOutcome
@@ -80,27 +81,15 @@ async def put_photons(
     _check_pass(integ, job_id, pass_index, chunk)
     count = integ.chunks()[chunk][1]
     limit = min(farm.settings.max_upload_bytes, max_upload_bytes(count, integ.max_depth))
-    length = request.headers.get("content-length")
-    if length is not None and length.isdigit() and int(length) > limit:
-        raise ApiError(413, f"photon list of {length} bytes exceeds the limit of {limit} bytes for a task of {count} photons")
-    body = bytearray()
-    async for part in request.stream():
-        body += part
-        if len(body) > limit:
-            raise ApiError(413, f"photon list exceeds the limit of {limit} bytes for a task of {count} photons")
-    return await run_in_threadpool(_store, farm, integ, job_id, pass_index, chunk, fence, worker, seconds, bytes(body))
+    body = await read_body(request, limit, "photon list", f" for a task of {count} photons")
+    return await run_in_threadpool(_store, farm, integ, job_id, pass_index, chunk, fence, worker, seconds, body)
 
 
 def _store(farm: Farm, integ, job_id: str, pass_index: int, chunk: int, fence: int, worker: str, seconds: float,
            data: bytes) -> UploadOutcome:
     task = pass_index * integ.photon_tasks + chunk
-    state, current = farm.queue.tile_fence(job_id, task, kind="photon")
-    if state is None:
-        raise ApiError(404, f"job {job_id} has no photon task {task}")
-    if state == TileState.done.value:
+    if not fence_is_current(farm, job_id, task, fence, "photon", f"photon task {task}"):
         return UploadOutcome(status="duplicate", done=0, total=0)
-    if current != fence:
-        raise ApiError(409, f"fence: {fence} is stale (photon task {task} was taken over; current fence {current})")
     try:
         check_photon_upload(data, integ.chunks()[chunk][1], integ.max_depth)
     except PhotonUploadError as e:

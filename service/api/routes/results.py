@@ -14,9 +14,10 @@ from fastapi import APIRouter, Depends, Path, Query, Request, Response
 from fastapi.responses import FileResponse
 from pydantic import BaseModel
 
-from ...jobs import JobState, TileState
+from ...jobs import JobState
 from ...protocol.tile_result import TileResult
 from ...scene.tiles import splat_region
+from ..uploads import fence_is_current, read_body
 from ..deps import ApiError, Farm, error_responses, get_farm, require_client, require_worker
 from .jobs import JobPath, _job_or_404
 
@@ -93,25 +94,15 @@ async def put_tile(
     worker: str = Query(..., min_length=1, max_length=200, description="the uploading worker's id"),
     farm: Farm = Depends(get_farm),
 ) -> UploadOutcome:
-    limit = farm.settings.max_upload_bytes
-    body = bytearray()
-    async for chunk in request.stream():
-        body += chunk
-        if len(body) > limit:
-            raise ApiError(413, f"tile exceeds the limit of {limit} bytes (max_upload_bytes)")
+    body = await read_body(request, farm.settings.max_upload_bytes, "tile", " (max_upload_bytes)")
     from starlette.concurrency import run_in_threadpool
 
-    return await run_in_threadpool(_store_tile, farm, job_id, tile, fence, worker, bytes(body))
+    return await run_in_threadpool(_store_tile, farm, job_id, tile, fence, worker, body)
 
 
 def _store_tile(farm: Farm, job_id: str, tile: int, fence: int, worker: str, data: bytes) -> UploadOutcome:
-    state, current = farm.queue.tile_fence(job_id, tile)
-    if state is None:
-        raise ApiError(404, f"job {job_id} has no tile {tile}")
-    if state == TileState.done.value:
+    if not fence_is_current(farm, job_id, tile, fence, "tile", f"tile {tile}"):
         return UploadOutcome(status="duplicate", done=0, total=0)
-    if current != fence:
-        raise ApiError(409, f"fence: {fence} is stale (tile {tile} was taken over; current fence {current})")
     scene, grid = farm.assembler.scene(job_id), farm.assembler.tiles(job_id)
     if scene is None or grid is None:
         raise ApiError(410, f"job {job_id} was deleted")
