@@ -5,9 +5,71 @@ clfarm's path tracer and, when the ``mitsuba`` package is installed, the same sc
 (``mi.cornell_box()``) with Mitsuba's ``scalar_rgb`` and ``llvm_ad_rgb`` variants
 (the latter where a libLLVM is found). Each renderer runs in its own subprocess,
 after a warm-up render that pays for program builds / JIT, so that wall and CPU
-seconds are its own. Prints Msamples/s (wall and per CPU-second), the ratios of
-ours to each Mitsuba variant, and each image's RMSE against the 4096-spp reference
-tests/data/cornell-mitsuba.exr. Figures are ratios measured in the same run.
+seconds are its own (every child runs with OPENBLAS_NUM_THREADS=1: numpy's BLAS
+threads otherwise spin after scene setup, CPU time that is no renderer's). Prints
+Msamples/s (wall and per CPU-second), the ratios of ours to each Mitsuba variant,
+each image's RMSE against the 4096-spp reference tests/data/cornell-mitsuba.exr,
+and which PoCL ran ours (``CLFARM_OPENCL_PLATFORM="PoCL 3.0-rc2"`` or ``"PoCL 3.1"``
+picks one). Figures are ratios measured in the same run; the machine is shared,
+so compare per-CPU-second rates and run it twice.
+
+What the path tracer does for speed, and what was measured here on the way
+(per CPU-second, Cornell box, PoCL 3.1 unless said; "bare" = the path kernel alone):
+
+Kept
+- SIMD across samples (kernels/integrators/path.cl): a work-item traces 16 paths
+  in the lanes of float16 state, with one lane-generic text of the sampler, warps,
+  camera, BSDFs and lights (kernels/core/lanes.cl; the scalar instance is what the
+  chi-square tests run, tests/test_path_packets.py checks the 16-lane one against
+  it). First version, with the packet queries below: bare 1.15 -> 1.6-1.7 Ms/CPU-s,
+  the image equal to the scalar kernel's to 3e-6 (same random numbers).
+- Packet ray queries (kernels/integrators/packet_trace.cl) for scenes of <= 512
+  primitives: each BVH8 child box and each leaf triangle against all 16 rays at
+  once, the core's exact Moller-Trumbore arithmetic and tolerance per pair. On the
+  Cornell box (one node, five leaves of 36 triangles) this is a brute force at full
+  width: closest hit 94 -> 39 ns/ray, shadow rays 61 -> 26 ns/ray. No branch on
+  "any lane hit this triangle" (+17 %: it was mispredicted for incoherent rays);
+  edge scales per 8-triangle packet and the traversal inlined per query kind (+10 %).
+- AVX-512 gathers (vgatherdps) for per-lane loads instead of lane loops through
+  memory (+18 %); lane tables: lights, alias table and materials by field, read
+  with one two-table register permute (vpermi2ps) when a scene has <= 32 of them
+  (+5 %); precomputed triangle normals and hit points o + t d instead of three
+  vertex gathers.
+- Loops over set mask bits (ctz) instead of a branch per lane in scatters and
+  refills (+8 %: the per-lane branches were mispredicted half the time).
+- Lanes refill from a shared pool of 16 x 16 samples per work-item: a lane whose
+  path ends takes the next sample (utilisation 84 % with 4 per lane -> 95 %).
+  Paths here average 3.8 segments and 2.2 shadow rays.
+- A queue of shadow rays traced 16 at a time (only ~60 % of the lanes need one at
+  a bounce; their contributions are added to the sample's output): +8 %.
+- vsqrtps and rsqrt14 + one Newton step for lane sqrt / rsqrt (+4 %); cached
+  bit-reversed sample index; per-pixel / per-sample hash keys (lowbias32) instead
+  of a pcg4d per request (+0.5 %, within noise; kept: simpler).
+- Light selection by an alias table (one lookup, no binary search).
+- Film: the splat became per-pixel tables of (2m+1)^2 filter-weighted sums, built by
+  one work-item per tile pixel with float16 pairs of rows held in registers (the
+  span and the filter type are compile-time constants) and resolved once per tile
+  (film/splat.cl): once the path kernel was fast the old per-pass gather took ~25 %
+  of a render, the tables ~7 % of the path kernel's time; no per-pass filter-weight
+  buffer and no buffer fills per tile.
+- Passes of >= 32k samples (MIN_PASS_ITEMS): half the launches.
+Measured and left out
+- 8 lanes (float8) instead of 16: 0.8x. More samples per lane (32 vs 16): same.
+- A vpshufb nibble-table bit reversal: 5 % slower (LLVM already lowers the
+  shift-and-mask reversal to vpshufb).
+- Smaller BVH leaves for the packet traversal (max_leaf 4, 2, 1): 0.89x, 0.87x,
+  0.72x: the node tests cost more than the leaf tests they cull.
+- Packet traversal beyond ~500 primitives: per-lane traversal wins from ~1000
+  triangles on (terrain scenes: 984 tris 2.46 vs 2.67, 3794 tris 1.66 vs 2.23).
+- Not tried: a wavefront split into loop-free shading kernels (PoCL's loop
+  vectoriser refuses their float3 code: LLVM 14/15 do not widen float3/float4).
+Figures (this machine, shared, one run each): ours 2.5-2.9 Ms/CPU-s on PoCL 3.1 and
+2.6 on 3.0-rc2 (bare kernel 2.9-3.3), Mitsuba scalar_rgb 0.66-0.68, llvm_ad_rgb
+1.70-1.76: 3.7-4.3x scalar_rgb and 1.44-1.66x llvm_ad_rgb per CPU-second; the spread
+is the machine's (other engineers' runs), not the renderer's.
+Next lever, not done: the Cornell box is 18 parallelograms, tested as 36 triangles
+(the packet traversal is ~40 % of the kernel); a ray-parallelogram test for the
+rectangle / quad / box shapes would halve that work.
 """
 
 from __future__ import annotations
@@ -80,8 +142,11 @@ def child(which: str, spp: int, out: str) -> None:
 def spawn(which: str, spp: int) -> tuple[np.ndarray, dict] | None:
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "image.npy")
+        # numpy's OpenBLAS threads spin for a while after any BLAS call (scene setup makes some):
+        # that CPU time is no renderer's, so every child runs with one BLAS thread.
+        env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
         proc = subprocess.run([sys.executable, "-m", "bench.pathtrace", "--child", which, "--spp", str(spp), "--out", out],
-                              cwd=ROOT, capture_output=True, text=True)
+                              cwd=ROOT, capture_output=True, text=True, env=env)
         if proc.returncode != 0:
             print(f"  {which}: failed ({proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else proc.returncode})")
             return None
@@ -116,6 +181,8 @@ def main() -> None:
         except ImportError:
             print("mitsuba is not installed (pip install -e '.[bench]'): ours only")
     print(f"Cornell box 256x256, {args.spp} spp, max depth 8 ({samples / 1e6:.2f} M samples), {os.cpu_count()} CPUs")
+    if runs.get("ours") is not None:
+        print(f"ours: {runs['ours'][1]['device']}")
     print(f"{'renderer':<44} {'wall s':>8} {'Msamples/s':>11} {'Ms/CPU-s':>9} {'RMSE vs ref':>12}")
     for name, run in runs.items():
         if run is None:

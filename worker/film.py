@@ -1,9 +1,13 @@
 """Device-side film of one tile: per-sample buffers, filtered splatting, read-back.
 
 The integrator kernel writes each sample's radiance, film position and AOVs
-into the sample buffers; `splat_gather` (kernels/film/splat.cl) filters them
-into the tile region's Σ f·L and Σ f, which stay on the device across the
-tile's sample passes and are read back once, at the end of the tile.
+into the sample buffers; kernels/film/splat.cl filters them into the tile
+region's Σ f·L and Σ f, which are read back once, at the end of the tile.
+Filters of margin ≤ 3 (``TABLE_MAX_MARGIN``) take the table path: every pass
+adds its samples' filter-weighted values into per-tile-pixel tables
+(`splat_table`), which one `splat_resolve` turns into the region's sums at
+the end of the tile; larger filters gather per pass (`filter_weights`,
+`splat_gather`).
 Buffers are sized once per renderer for the largest tile and pass, so no
 tile allocates device memory.
 """
@@ -18,6 +22,10 @@ from service.scene.film import Film, filter_margin, filter_params
 from service.scene.tiles import Tile
 
 from .device import Device
+
+
+TABLE_MAX_MARGIN = 3   # SPLAT_TABLE_MAX_MARGIN in kernels/film/splat.cl
+TABLE_CHANNELS = 5     # SPLAT_CHANNELS
 
 
 class SampleBuffers:
@@ -52,14 +60,26 @@ class TileFilm:
         self.sum_w = cl.Buffer(device.ctx, mf.READ_WRITE, 4 * region)
         self.aov0 = cl.Buffer(device.ctx, mf.READ_WRITE, 16 * max_tile * max_tile)
         self.aov1 = cl.Buffer(device.ctx, mf.READ_WRITE, 16 * max_tile * max_tile)
-        program = device.program(kernels.source("film/splat.cl"), ("-cl-mad-enable",))
+        margin_define = (f"#define SPLAT_MARGIN {self.margin}\n#define SPLAT_FILTER {self.filter_type}\n"
+                         if self.margin <= TABLE_MAX_MARGIN else "")
+        program = device.program(kernels.source("film/splat.cl", margin_define), ("-cl-mad-enable",))
         self.kernel = cl.Kernel(program, "splat_gather")
         self.weights_kernel = cl.Kernel(program, "filter_weights")
         self._weights = None
+        self.use_table = self.margin <= TABLE_MAX_MARGIN
+        if self.use_table:
+            span = 2 * self.margin + 1
+            self.table_floats = span * TABLE_CHANNELS * 8
+            self.table = cl.Buffer(device.ctx, mf.READ_WRITE, 4 * self.table_floats * max_tile * max_tile)
+            self.table_kernel = cl.Kernel(program, "splat_table")
+            self.resolve_kernel = cl.Kernel(program, "splat_resolve")
 
     def begin(self, tile: Tile, region: Tile) -> None:
         import pyopencl as cl
 
+        self._first_pass = True
+        if self.use_table:  # the first pass writes the tables and AOV sums, the resolve the region sums
+            return
         q = self.device.queue
         zero = np.zeros(1, np.float32)
         cl.enqueue_fill_buffer(q, self.sum_wl, zero, 0, 16 * region.pixels)
@@ -78,6 +98,16 @@ class TileFilm:
     def splat(self, tile: Tile, region: Tile, samples: SampleBuffers, n_samples: int) -> None:
         i32, f32 = np.int32, np.float32
         q, ls = self.device.queue, (self.device.local_size,)
+        if self.use_table:
+            self.table_kernel(
+                q, (self.device.global_size(tile.pixels),), ls,
+                i32(tile.x0), i32(tile.y0), i32(tile.width), i32(tile.height), i32(n_samples), i32(self.margin),
+                i32(0 if self._first_pass else 1),
+                i32(self.filter_type), f32(self.filter_r), f32(self.filter_p0), f32(self.filter_p1),
+                samples.radiance, samples.film, samples.aov0, samples.aov1, self.table, self.aov0, self.aov1,
+            )
+            self._first_pass = False
+            return
         weights = self._weights_buffer(samples)
         self.weights_kernel(
             q, (self.device.global_size(tile.pixels * n_samples),), ls,
@@ -98,6 +128,19 @@ class TileFilm:
         import pyopencl as cl
 
         q = self.device.queue
+        if self.use_table and self._first_pass:  # no samples were splatted
+            zero = np.zeros(1, np.float32)
+            for buf, n in ((self.sum_wl, 16 * region.pixels), (self.sum_w, 4 * region.pixels),
+                           (self.aov0, 16 * tile.pixels), (self.aov1, 16 * tile.pixels)):
+                cl.enqueue_fill_buffer(q, buf, zero, 0, n)
+        elif self.use_table:
+            i32 = np.int32
+            self.resolve_kernel(
+                q, (self.device.global_size(region.pixels),), (self.device.local_size,),
+                i32(tile.x0), i32(tile.y0), i32(tile.width), i32(tile.height),
+                i32(region.x0), i32(region.y0), i32(region.width), i32(region.height), i32(self.margin),
+                self.table, self.sum_wl, self.sum_w,
+            )
         sum_wl = np.empty((region.height, region.width, 4), np.float32)
         sum_w = np.empty((region.height, region.width), np.float32)
         a0 = np.empty((tile.height, tile.width, 4), np.float32)

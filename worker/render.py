@@ -32,7 +32,7 @@ from .scene_compile import compile_scene
 from .scene_device import SceneBuffers
 
 
-MIN_PASS_ITEMS = 16384
+MIN_PASS_ITEMS = 32768
 
 
 class RenderCancelled(Exception):
@@ -58,8 +58,9 @@ class SceneRenderer:
         self.device_geometry = self.geometry.upload(self.device)
         self.scene_buffers = SceneBuffers(self.device, cs)
         self.max_tile = scene.film.tile_size
-        # PoCL spends ~0.7 ms per enqueue: passes get at least MIN_PASS_ITEMS work-items
-        # (16 spp for a 32x32 tile), which still stop within ~20 ms of a cancel.
+        # PoCL spends ~0.7 ms per enqueue: passes get at least MIN_PASS_ITEMS samples
+        # (32 spp for a 32x32 tile, ~12 ms of the path tracer on one core here), which
+        # still stop within ~20 ms of a cancel.
         tile_pixels = self.max_tile * self.max_tile
         self.samples_per_pass = max(self.samples_per_pass, -(-MIN_PASS_ITEMS // tile_pixels))
         self.film = TileFilm(self.device, scene.film, self.max_tile)

@@ -52,7 +52,10 @@ class CompiledScene:
     materials: np.ndarray      # (k, 4, 4) float32
     emissions: np.ndarray      # (e, 4) float32
     lights: np.ndarray         # (l, 3, 4) float32
-    light_cdf: np.ndarray      # (l,) float32
+    light_cdf: np.ndarray      # (l,) float32: inclusive cumulative selection probability
+    light_table: np.ndarray    # (l, 2) float32: alias table (keep probability, alias index as int bits)
+    tri_ng: np.ndarray         # (n, 4) float32: unit geometric normal, w = 1 where shading normals exist
+    lane_tables: np.ndarray    # (LANE_TABLE_ROWS, LANE_TABLE_W) float32: lights and materials by field
     env_light: int             # index in lights, or -1
     camera: dict = field(default_factory=dict)
     shape_of_triangle: np.ndarray | None = None  # (n,) int32: which scene shape made each triangle
@@ -88,6 +91,108 @@ def material_record(m) -> np.ndarray:
     else:  # pragma: no cover - the contract admits no other type
         raise ValueError(f"unknown material type {m.type}")
     return rec
+
+
+# Lane tables (kernels/integrators/scene_data.cl): the lights and materials of scenes
+# with at most LANE_TABLE_W of them, one row per field and one column per light or
+# material, so that a packet of paths reads a field for all its lanes with one
+# register permute instead of a gather. Rows:
+LANE_TABLE_W = 32
+LT_LIGHT_TYPE, LT_LIGHT_INDEX, LT_LIGHT_FLAGS, LT_LIGHT_PMF = 0, 1, 2, 3
+LT_LIGHT_LE = 4        # 3 rows: radiance / intensity
+LT_LIGHT_AREA = 7
+LT_LIGHT_P = 8         # 3 rows: triangle p0, point position, sphere centre
+LT_LIGHT_E1 = 11       # 3 rows: triangle p1 - p0 (sphere: radius in the first)
+LT_LIGHT_E2 = 14       # 3 rows: triangle p2 - p0
+LT_LIGHT_N = 17        # 3 rows: triangle unit normal
+LT_ALIAS_KEEP, LT_ALIAS_INDEX = 20, 21
+LT_MAT = 22            # 13 rows: type, flags, p0, p1, c0 rgb, c1 rgb, c2 rgb
+LANE_TABLE_ROWS = 35
+
+
+def lane_tables(triangles: np.ndarray, spheres: np.ndarray, lights: np.ndarray, light_table: np.ndarray,
+                materials: np.ndarray) -> np.ndarray:
+    t = np.zeros((LANE_TABLE_ROWS, LANE_TABLE_W), np.float32)
+    n = min(len(lights), LANE_TABLE_W)
+    if n:
+        rec = lights[:n]
+        t[LT_LIGHT_TYPE, :n] = rec[:, 0, 0]
+        t[LT_LIGHT_INDEX, :n] = rec[:, 0, 1]
+        t[LT_LIGHT_FLAGS, :n] = rec[:, 0, 2]
+        t[LT_LIGHT_PMF, :n] = rec[:, 0, 3]
+        t[LT_LIGHT_LE:LT_LIGHT_LE + 3, :n] = rec[:, 1, :3].T
+        t[LT_LIGHT_AREA, :n] = rec[:, 1, 3]
+        t[LT_LIGHT_P:LT_LIGHT_P + 3, :n] = rec[:, 2, :3].T
+        tri = rec[:, 0, 0] == LIGHT_TRIANGLE
+        if tri.any():
+            v = triangles[rec[tri, 0, 1].astype(np.int64)].astype(np.float64)
+            e1, e2 = v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]
+            nrm = np.cross(e1, e2)
+            nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
+            cols = np.nonzero(tri)[0]
+            t[LT_LIGHT_P:LT_LIGHT_P + 3, cols] = v[:, 0].T
+            t[LT_LIGHT_E1:LT_LIGHT_E1 + 3, cols] = e1.T
+            t[LT_LIGHT_E2:LT_LIGHT_E2 + 3, cols] = e2.T
+            t[LT_LIGHT_N:LT_LIGHT_N + 3, cols] = nrm.T
+        sph = rec[:, 0, 0] == LIGHT_SPHERE
+        if sph.any():
+            c = spheres[rec[sph, 0, 1].astype(np.int64)]
+            cols = np.nonzero(sph)[0]
+            t[LT_LIGHT_P:LT_LIGHT_P + 3, cols] = c[:, :3].T
+            t[LT_LIGHT_E1, cols] = c[:, 3]
+        t[LT_ALIAS_KEEP, :n] = light_table[:n, 0]
+        t[LT_ALIAS_INDEX, :n] = light_table[:n, 1]
+    m = min(len(materials), LANE_TABLE_W)
+    t[LT_MAT:LT_MAT + 4, :m] = materials[:m, 0, :].T
+    t[LT_MAT + 4:LT_MAT + 7, :m] = materials[:m, 1, :3].T
+    t[LT_MAT + 7:LT_MAT + 10, :m] = materials[:m, 2, :3].T
+    t[LT_MAT + 10:LT_MAT + 13, :m] = materials[:m, 3, :3].T
+    return t
+
+
+def triangle_normals(triangles: np.ndarray, tri_normals: np.ndarray) -> np.ndarray:
+    """(n, 4) float32: each triangle's unit geometric normal (the side its winding faces), w = 1
+    where it has shading normals. Degenerate triangles get (0, 0, 1)."""
+    out = np.zeros((len(triangles), 4), np.float32)
+    if len(triangles):
+        v = triangles.astype(np.float64)
+        nrm = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+        length = np.linalg.norm(nrm, axis=1, keepdims=True)
+        nrm = np.where(length > 0, nrm / np.where(length > 0, length, 1.0), [0.0, 0.0, 1.0])
+        out[:, :3] = nrm
+        out[:, 3] = tri_normals[:, 0, 3]
+    return out
+
+
+def alias_table(pmf: np.ndarray) -> np.ndarray:
+    """Walker's alias table of a pmf (Vose's construction), as kernels/lights/light.cl reads it:
+    row i = (probability of keeping i, alias index as int32 bits). Column i is picked with
+    probability 1/n, so light j is selected with probability (keep_j + sum of (1 - keep_i)
+    over the columns i whose alias is j) / n = pmf_j. An all-zero pmf gives all-zero rows
+    (every light has pmf 0 and is never sampled)."""
+    n = len(pmf)
+    table = np.zeros((n, 2), np.float32)
+    alias = np.arange(n, dtype=np.int32)
+    keep = np.ones(n, np.float64)
+    total = float(np.sum(pmf)) if n else 0.0
+    if n == 0 or total <= 0.0:
+        table[:, 1] = alias.view(np.float32)
+        return table
+    scaled = np.asarray(pmf, np.float64) * (n / total)
+    small = [i for i in range(n) if scaled[i] < 1.0]
+    large = [i for i in range(n) if scaled[i] >= 1.0]
+    while small and large:
+        s, g = small.pop(), large.pop()
+        keep[s] = scaled[s]
+        alias[s] = g
+        scaled[g] = (scaled[g] + scaled[s]) - 1.0
+        (small if scaled[g] < 1.0 else large).append(g)
+    for i in small + large:  # rounding leftovers: keep themselves
+        keep[i] = 1.0
+        alias[i] = i
+    table[:, 0] = keep
+    table[:, 1] = alias.view(np.float32)
+    return table
 
 
 def luminance(rgb) -> float:
@@ -199,16 +304,21 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None) -> CompiledSc
         lights[:, 0, 3] = pmf
     else:
         cdf = np.zeros(len(lights))
+    materials_a = np.asarray(records, np.float32).reshape(-1, 4, 4) if records else np.zeros((1, 4, 4), np.float32)
+    light_table = alias_table(lights[:, 0, 3] if len(lights) and total > 0.0 else np.zeros(len(lights)))
     return CompiledScene(
         triangles=triangles,
         tri_normals=tri_normals,
         tri_info=tri_info,
         spheres=spheres_a,
         sphere_info=sphere_info_a,
-        materials=np.asarray(records, np.float32).reshape(-1, 4, 4) if records else np.zeros((1, 4, 4), np.float32),
+        materials=materials_a,
         emissions=emissions_a,
         lights=lights,
         light_cdf=cdf.astype(np.float32),
+        light_table=light_table,
+        tri_ng=triangle_normals(triangles, tri_normals),
+        lane_tables=lane_tables(triangles, spheres_a, lights, light_table, materials_a),
         env_light=env,
         camera=camera_vectors(scene),
         shape_of_triangle=owner,

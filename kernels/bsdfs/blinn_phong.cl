@@ -7,42 +7,43 @@
 #ifndef BSDFS_BLINN_PHONG_CL
 #define BSDFS_BLINN_PHONG_CL
 
-inline float blinn_phong_spec_prob(const Material* m) {
-    float d = luminance(m->c0), g = luminance(m->c1);
-    return (d + g) > 0.0f ? g / (d + g) : 0.0f;
+inline lf blinn_phong_spec_prob(const Material* m) {
+    lf d = v3_luminance(m->c0), g = v3_luminance(m->c1);
+    return (d + g) > 0.0f ? g / (d + g) : LF(0.0f);
 }
 
-inline float3 blinn_phong_eval(const Material* m, float3 wo, float3 wi) {
-    if (wo.z <= 0.0f || wi.z <= 0.0f) return (float3)(0.0f);
-    float3 h = normalize(wo + wi);
-    float n = m->p0;
-    float spec = (n + 8.0f) * (1.0f / (8.0f * PI_F)) * pow(fmax(h.z, 0.0f), n);
-    return (m->c0 * INV_PI_F + m->c1 * spec) * wi.z;
+inline lv3 blinn_phong_eval(const Material* m, lv3 wo, lv3 wi) {
+    li ok = (wo.z > 0.0f) & (wi.z > 0.0f);
+    lv3 h = v3_normalize(v3_add(wo, wi));
+    lf n = m->p0;
+    lf spec = (n + 8.0f) * (1.0f / (8.0f * PI_F)) * lf_pow(lf_max(h.z, LF(0.0f)), n);
+    lv3 f = v3_scale(v3_add(v3_scale(m->c0, LF(INV_PI_F)), v3_scale(m->c1, spec)), wi.z);
+    return v3_sel(ok, f, v3_splat(LF(0.0f)));
 }
 
-inline float blinn_phong_pdf(const Material* m, float3 wo, float3 wi) {
-    if (wo.z <= 0.0f || wi.z <= 0.0f) return 0.0f;
-    float ps = blinn_phong_spec_prob(m);
-    float3 h = normalize(wo + wi);
-    float woh = dot(wo, h);
-    float pdf_spec = woh > 0.0f ? square_to_blinn_phong_half_pdf(h, m->p0) / (4.0f * woh) : 0.0f;
-    return ps * pdf_spec + (1.0f - ps) * wi.z * INV_PI_F;
+inline lf blinn_phong_pdf(const Material* m, lv3 wo, lv3 wi) {
+    li ok = (wo.z > 0.0f) & (wi.z > 0.0f);
+    lf ps = blinn_phong_spec_prob(m);
+    lv3 h = v3_normalize(v3_add(wo, wi));
+    lf woh = v3_dot(wo, h);
+    lf pdf_spec = woh > 0.0f ? square_to_blinn_phong_half_pdf(h, m->p0) / (4.0f * woh) : LF(0.0f);
+    return ok ? ps * pdf_spec + (1.0f - ps) * wi.z * INV_PI_F : LF(0.0f);
 }
 
-inline int blinn_phong_sample(const Material* m, float3 wo, float u_lobe, float2 u, BsdfSample* s) {
-    if (wo.z <= 0.0f) return 0;
-    float ps = blinn_phong_spec_prob(m);
-    if (u_lobe < ps) {
-        float3 h = square_to_blinn_phong_half(u, m->p0);
-        s->wi = 2.0f * dot(wo, h) * h - wo;
-    } else {
-        s->wi = square_to_cosine_hemisphere(u);
+inline li blinn_phong_sample(const Material* m, lv3 wo, lf u_lobe, lv2 u, BsdfSample* s) {
+    lf ps = blinn_phong_spec_prob(m);
+    li spec = u_lobe < ps;
+    lv3 wi = v3_splat(LF(0.0f));
+    if (lany(spec)) {
+        lv3 h = square_to_blinn_phong_half(u, m->p0);
+        wi = v3_sub(v3_scale(h, 2.0f * v3_dot(wo, h)), wo);
     }
-    if (s->wi.z <= 0.0f) return 0;
-    s->pdf = blinn_phong_pdf(m, wo, s->wi);
-    if (s->pdf <= 0.0f) return 0;
-    s->weight = blinn_phong_eval(m, wo, s->wi) / s->pdf;
-    return 1;
+    if (!lall(spec)) wi = v3_sel(spec, wi, square_to_cosine_hemisphere(u));
+    s->wi = wi;
+    s->pdf = blinn_phong_pdf(m, wo, wi);
+    li ok = (wo.z > 0.0f) & (wi.z > 0.0f) & (s->pdf > 0.0f);
+    s->weight = v3_scale(blinn_phong_eval(m, wo, wi), ok ? 1.0f / s->pdf : LF(0.0f));
+    return ok;
 }
 
 #endif

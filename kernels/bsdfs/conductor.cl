@@ -4,22 +4,20 @@
 #ifndef BSDFS_CONDUCTOR_CL
 #define BSDFS_CONDUCTOR_CL
 
-inline int mirror_sample(const Material* m, float3 wo, BsdfSample* s) {
-    if (wo.z <= 0.0f) return 0;
+inline li mirror_sample(const Material* m, lv3 wo, BsdfSample* s) {
     s->wi = reflect_local(wo);
     s->weight = m->c0;
-    s->pdf = 1.0f;
-    s->delta = 1;
-    return 1;
+    s->pdf = LF(1.0f);
+    s->delta = LMASK(1);
+    return wo.z > 0.0f;
 }
 
-inline int conductor_sample(const Material* m, float3 wo, BsdfSample* s) {
-    if (wo.z <= 0.0f) return 0;
+inline li conductor_sample(const Material* m, lv3 wo, BsdfSample* s) {
     s->wi = reflect_local(wo);
-    s->weight = m->c2 * fresnel_conductor(wo.z, m->c0, m->c1);
-    s->pdf = 1.0f;
-    s->delta = 1;
-    return 1;
+    s->weight = v3_mul(m->c2, fresnel_conductor(wo.z, m->c0, m->c1));
+    s->pdf = LF(1.0f);
+    s->delta = LMASK(1);
+    return wo.z > 0.0f;
 }
 
 #endif

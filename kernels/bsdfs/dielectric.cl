@@ -6,24 +6,17 @@
 #ifndef BSDFS_DIELECTRIC_CL
 #define BSDFS_DIELECTRIC_CL
 
-inline int dielectric_sample(const Material* m, float3 wo, float u_lobe, float eta, BsdfSample* s) {
-    if (wo.z <= 0.0f) return 0;
-    float cos_t;
-    float F = fresnel_dielectric(wo.z, eta, &cos_t);
-    s->delta = 1;
-    if (u_lobe < F) {
-        s->wi = reflect_local(wo);
-        s->weight = m->c0;
-        s->pdf = F;
-        s->eta = 1.0f;
-    } else {
-        float inv = 1.0f / eta;
-        s->wi = (float3)(-wo.x * inv, -wo.y * inv, -cos_t);
-        s->weight = m->c0 * (inv * inv);
-        s->pdf = 1.0f - F;
-        s->eta = eta;
-    }
-    return 1;
+inline li dielectric_sample(const Material* m, lv3 wo, lf u_lobe, lf eta, BsdfSample* s) {
+    lf cos_t;
+    lf F = fresnel_dielectric(wo.z, eta, &cos_t);
+    s->delta = LMASK(1);
+    li refl = u_lobe < F;
+    lf inv = 1.0f / eta;
+    s->wi = v3_sel(refl, reflect_local(wo), v3(-wo.x * inv, -wo.y * inv, -cos_t));
+    s->weight = v3_sel(refl, m->c0, v3_scale(m->c0, inv * inv));
+    s->pdf = refl ? F : 1.0f - F;
+    s->eta = refl ? LF(1.0f) : eta;
+    return wo.z > 0.0f;
 }
 
 #endif

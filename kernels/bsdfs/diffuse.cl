@@ -3,23 +3,21 @@
 #ifndef BSDFS_DIFFUSE_CL
 #define BSDFS_DIFFUSE_CL
 
-inline float3 diffuse_eval(const Material* m, float3 wo, float3 wi) {
-    if (wo.z <= 0.0f || wi.z <= 0.0f) return (float3)(0.0f);
-    return m->c0 * (INV_PI_F * wi.z);
+inline lv3 diffuse_eval(const Material* m, lv3 wo, lv3 wi) {
+    li ok = (wo.z > 0.0f) & (wi.z > 0.0f);
+    return v3_sel(ok, v3_scale(m->c0, INV_PI_F * wi.z), v3_splat(LF(0.0f)));
 }
 
-inline float diffuse_pdf(const Material* m, float3 wo, float3 wi) {
-    if (wo.z <= 0.0f || wi.z <= 0.0f) return 0.0f;
-    return wi.z * INV_PI_F;
+inline lf diffuse_pdf(const Material* m, lv3 wo, lv3 wi) {
+    li ok = (wo.z > 0.0f) & (wi.z > 0.0f);
+    return ok ? wi.z * INV_PI_F : LF(0.0f);
 }
 
-inline int diffuse_sample(const Material* m, float3 wo, float2 u, BsdfSample* s) {
-    if (wo.z <= 0.0f) return 0;
+inline li diffuse_sample(const Material* m, lv3 wo, lv2 u, BsdfSample* s) {
     s->wi = square_to_cosine_hemisphere(u);
     s->pdf = s->wi.z * INV_PI_F;
-    if (s->pdf <= 0.0f) return 0;
     s->weight = m->c0;
-    return 1;
+    return (wo.z > 0.0f) & (s->pdf > 0.0f);
 }
 
 #endif

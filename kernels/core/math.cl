@@ -68,33 +68,6 @@ inline float max3(float3 v) { return fmax(v.x, fmax(v.y, v.z)); }
 inline float sqr(float x) { return x * x; }
 inline float safe_sqrt(float x) { return sqrt(fmax(x, 0.0f)); }
 
-// An orthonormal basis around a unit normal n (Duff et al. 2017, branchless).
-inline void onb_from_normal(float3 n, float3* t, float3* b) {
-    float sign = n.z >= 0.0f ? 1.0f : -1.0f;
-    float a = -1.0f / (sign + n.z);
-    float bb = n.x * n.y * a;
-    *t = (float3)(1.0f + sign * n.x * n.x * a, sign * bb, -sign * n.x);
-    *b = (float3)(bb, sign + n.y * n.y * a, -n.y);
-}
-
-// sin and cos of 2 pi u for u in [0, 1): quarter-turn reduction and short polynomials
-// (max error 1e-8 over the whole turn, fitted here), with no general argument
-// reduction; PoCL's cos/sin with theirs took ~17 % of a path-tracing bounce.
-inline float2 sincos_2pi(float u) {
-    float t = 4.0f * u;
-    float q = (float)(int)(t + 0.5f);   // t >= 0: truncation is floor (PoCL's floor() is a call)
-    float x = t - q;                  // [-0.5, 0.5] quarter turns
-    float x2 = x * x;
-    float s = x * (1.57079631f + x2 * (-0.64596316f + x2 * (0.07967792f + x2 * -0.00459749f)));
-    float c = 1.0f + x2 * (-1.23370054f + x2 * (0.253669285f + x2 * (-0.0208606113f + x2 * 0.000904773239f)));
-    int k = ((int)q) & 3;
-    float2 r = (float2)(s, c);        // (sin, cos) of the angle q pi/2 + x pi/2
-    if (k == 1) r = (float2)(c, -s);
-    else if (k == 2) r = (float2)(-s, -c);
-    else if (k == 3) r = (float2)(-c, s);
-    return r;
-}
-
 // A unit vector in 32 bits: octahedral mapping, 16 bits per coordinate (~1e-4 rad).
 inline uint encode_unit_vector(float3 n) {
     float s = fabs(n.x) + fabs(n.y) + fabs(n.z);
@@ -116,8 +89,5 @@ inline float3 decode_unit_vector(uint e) {
     n.y += n.y >= 0.0f ? -t : t;
     return normalize(n);
 }
-
-inline float3 to_world(float3 v, float3 t, float3 b, float3 n) { return v.x * t + v.y * b + v.z * n; }
-inline float3 to_local(float3 v, float3 t, float3 b, float3 n) { return (float3)(dot(v, t), dot(v, b), dot(v, n)); }
 
 #endif

@@ -6,34 +6,43 @@
 //   2 gaussian  f1 = max(0, exp(-x^2/(2 s^2)) - exp(-r^2/(2 s^2)))       p0 = -1/(2 s^2),
 //               p1 = exp(-r^2/(2 s^2)) (both precomputed by the host: filter_params)
 //   3 mitchell  f1 = M_{B,C}(2x/r), the Mitchell-Netravali cubic on [-2,2] p0 = B, p1 = C
+// One text, two types: filter1 takes a float or a float8 (eight positions at once,
+// film/splat.cl's per-sample weight rows); the scalar one is the one tested.
 #ifndef FILM_FILTERS_CL
 #define FILM_FILTERS_CL
+
+#include "core/math.cl"
 
 #define FILTER_BOX 0
 #define FILTER_TENT 1
 #define FILTER_GAUSSIAN 2
 #define FILTER_MITCHELL 3
 
-inline float mitchell1(float x, float B, float C) {
-    x = fabs(x);
-    if (x < 1.0f)
-        return ((12.0f - 9.0f * B - 6.0f * C) * x * x * x + (-18.0f + 12.0f * B + 6.0f * C) * x * x + (6.0f - 2.0f * B)) * (1.0f / 6.0f);
-    if (x < 2.0f)
-        return ((-B - 6.0f * C) * x * x * x + (6.0f * B + 30.0f * C) * x * x + (-12.0f * B - 48.0f * C) * x + (8.0f * B + 24.0f * C)) * (1.0f / 6.0f);
-    return 0.0f;
-}
-
-// One axis of the filter; the support is the half-open [-r, r) so that box
-// filters of radius 1/2 partition the film exactly.
-inline float filter1(int type, float r, float p0, float p1, float x) {
-    if (x < -r || x >= r) return 0.0f;
-    switch (type) {
-        case FILTER_BOX: return 1.0f;
-        case FILTER_TENT: return fmax(0.0f, 1.0f - fabs(x) / r);
-        case FILTER_GAUSSIAN: return fmax(0.0f, native_exp(p0 * x * x) - p1);
-        case FILTER_MITCHELL: return mitchell1(2.0f * x / r, p0, p1);
+#define FILTER_DEFS(T, IT, ABS, EXP)                                                                     \
+    inline __attribute__((overloadable)) T mitchell1(T x, float B, float C) {                          \
+        x = ABS(x);                                                                                    \
+        const T near = ((12.0f - 9.0f * B - 6.0f * C) * x * x * x + (-18.0f + 12.0f * B + 6.0f * C) * x * x + \
+                        (6.0f - 2.0f * B)) * (1.0f / 6.0f);                                            \
+        const T far = ((-B - 6.0f * C) * x * x * x + (6.0f * B + 30.0f * C) * x * x +                  \
+                       (-12.0f * B - 48.0f * C) * x + (8.0f * B + 24.0f * C)) * (1.0f / 6.0f);         \
+        return x < 1.0f ? near : (x < 2.0f ? far : (T)(0.0f));                                         \
+    }                                                                                                  \
+    /* One axis of the filter; the support is the half-open [-r, r) so that box */                     \
+    /* filters of radius 1/2 partition the film exactly. */                                            \
+    inline __attribute__((overloadable)) T filter1(int type, float r, float p0, float p1, T x) {      \
+        T f = (T)(0.0f);                                                                               \
+        switch (type) {                                                                                \
+            case FILTER_BOX: f = (T)(1.0f); break;                                                     \
+            case FILTER_TENT: { T t = 1.0f - ABS(x) / r; f = t > 0.0f ? t : (T)(0.0f); break; }        \
+            case FILTER_GAUSSIAN: { T g = EXP(p0 * x * x) - p1; f = g > 0.0f ? g : (T)(0.0f); break; } \
+            case FILTER_MITCHELL: f = mitchell1(2.0f * x / r, p0, p1); break;                          \
+        }                                                                                              \
+        return (x < -r || x >= r) ? (T)(0.0f) : f;                                                     \
     }
-    return 0.0f;
-}
+
+inline float filter_abs1(float x) { return __builtin_fabsf(x); }
+inline float8 filter_abs8(float8 x) { return as_float8(as_int8(x) & (int8)(0x7FFFFFFF)); }
+FILTER_DEFS(float, int, filter_abs1, native_exp)
+FILTER_DEFS(float8, int8, filter_abs8, native_exp)
 
 #endif

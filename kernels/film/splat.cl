@@ -1,5 +1,18 @@
-// Filtered reconstruction of one tile pass: every region pixel gathers the
-// samples of the tile whose filter footprint covers its centre.
+// Filtered reconstruction of a tile's samples into its region's pixel sums.
+//
+// Filters of margin m = ceil(r) <= SPLAT_TABLE_MAX_MARGIN (every default, and
+// the Cornell box's Gaussian of radius 2) take the table path:
+//   splat_table    one work-item per tile pixel q accumulates, over q's own
+//                  samples of a pass, the (2m+1)^2 products f1(dx) f1(dy) (L, coverage, 1)
+//                  that q's samples give the pixels around it: per sample one
+//                  float8 row of column weights, times each row weight, into
+//                  (2m+1) x 5 float8 sums (SIMD within the work-item, whose
+//                  sample loop PoCL would not vectorise across work-items).
+//                  The tables stay on the device across the tile's passes.
+//   splat_resolve  once per tile, every region pixel adds the table entries that
+//                  the tile pixels within m of it hold for it.
+// Both visit samples and pixels in a fixed order: the sums are deterministic.
+// Larger filters take the gather path below.
 //
 // A tile's samples lie in its own pixels; its region is the tile plus the
 // filter margin m = ceil(r). Gathering (instead of scattering with atomics,
@@ -88,4 +101,115 @@ __kernel void splat_gather(
         aov_sum0[q] += a0;
         aov_sum1[q] += a1;
     }
+}
+
+#define SPLAT_TABLE_MAX_MARGIN 3
+#define SPLAT_CHANNELS 5   // r, g, b, coverage, weight
+// The host builds the program for one filter margin (#define SPLAT_MARGIN m).
+#ifndef SPLAT_MARGIN
+#define SPLAT_MARGIN SPLAT_TABLE_MAX_MARGIN
+#endif
+#define SPLAT_SPAN (2 * SPLAT_MARGIN + 1)
+// ... and for one filter type (#define SPLAT_FILTER t): no switch per evaluation.
+#ifndef SPLAT_FILTER
+#define SPLAT_FILTER filter_type
+#endif
+
+// margin must be SPLAT_MARGIN.
+// table: per tile pixel, (2m+1) rows x SPLAT_CHANNELS float8 (entry k of row j:
+// the pixel (qx + k - m, qy + j - m)); accumulated across passes, written (not
+// added to) by the first pass of a tile (accumulate = 0), as are the AOV sums.
+__kernel void splat_table(
+    int tile_x0, int tile_y0, int tile_w, int tile_h, int n_samples, int margin, int accumulate,
+    int filter_type, float filter_r, float filter_p0, float filter_p1,
+    __global const float4* restrict radiance,
+    __global const float2* restrict film,
+    __global const float4* restrict aov0,
+    __global const float4* restrict aov1,
+    __global float8* restrict table,
+    __global float4* restrict aov_sum0,    // per tile pixel: depth, normal
+    __global float4* restrict aov_sum1)    // per tile pixel: albedo, count
+{
+    const int q = get_global_id(0);
+    const int tile_pixels = tile_w * tile_h;
+    if (q >= tile_pixels) return;
+    const float qx = (float)(tile_x0 + q % tile_w), qy = (float)(tile_y0 + q / tile_w);
+    // centres of the pixels k - m away, relative to q's corner; lanes past the span weigh 0
+    const float8 k = (float8)(0.0f, 1.0f, 2.0f, 3.0f, 4.0f, 5.0f, 6.0f, 7.0f);
+    const float8 centres = k - (float)margin + 0.5f;
+    const int8 in_span = (int8)(0, 1, 2, 3, 4, 5, 6, 7) < (int8)(SPLAT_SPAN);
+    // Rows 2p and 2p+1 of the table share one float16 per channel: named sums, not an
+    // array, so that they stay in registers.
+#define SPLAT_PAIR_DECL(p) float16 sr##p = 0.0f, sg##p = 0.0f, sb##p = 0.0f, sc##p = 0.0f, sw##p = 0.0f;
+    SPLAT_PAIR_DECL(0) SPLAT_PAIR_DECL(1) SPLAT_PAIR_DECL(2) SPLAT_PAIR_DECL(3)
+    float4 a0 = (float4)(0.0f), a1 = (float4)(0.0f);
+    for (int s = 0; s < n_samples; ++s) {
+        const int i = s * tile_pixels + q;
+        const float2 f = film[i];
+        const float4 L = radiance[i];
+        float8 wx = filter1(SPLAT_FILTER, filter_r, filter_p0, filter_p1, (float8)(f.x - qx) - centres);
+        wx = in_span ? wx : (float8)(0.0f);
+        const float16 wxx = (float16)(wx, wx);
+        union { float8 v; float a[8]; } wy;
+        wy.v = filter1(SPLAT_FILTER, filter_r, filter_p0, filter_p1, (float8)(f.y - qy) - centres);
+        wy.v = in_span ? wy.v : (float8)(0.0f);
+#define SPLAT_PAIR_ADD(p)                                                              \
+        if (2 * (p) < SPLAT_SPAN) {                                                    \
+            const float16 w = wxx * (float16)((float8)(wy.a[2 * (p)]), (float8)(wy.a[2 * (p) + 1])); \
+            sr##p += w * L.x; sg##p += w * L.y; sb##p += w * L.z; sc##p += w * L.w; sw##p += w; \
+        }
+        SPLAT_PAIR_ADD(0) SPLAT_PAIR_ADD(1) SPLAT_PAIR_ADD(2) SPLAT_PAIR_ADD(3)
+        a0 += aov0[i];
+        a1 += aov1[i];
+    }
+    float8 acc[8 * SPLAT_CHANNELS];
+#define SPLAT_PAIR_OUT(p)                                                              \
+    acc[(2 * (p)) * SPLAT_CHANNELS + 0] = sr##p.lo; acc[(2 * (p) + 1) * SPLAT_CHANNELS + 0] = sr##p.hi; \
+    acc[(2 * (p)) * SPLAT_CHANNELS + 1] = sg##p.lo; acc[(2 * (p) + 1) * SPLAT_CHANNELS + 1] = sg##p.hi; \
+    acc[(2 * (p)) * SPLAT_CHANNELS + 2] = sb##p.lo; acc[(2 * (p) + 1) * SPLAT_CHANNELS + 2] = sb##p.hi; \
+    acc[(2 * (p)) * SPLAT_CHANNELS + 3] = sc##p.lo; acc[(2 * (p) + 1) * SPLAT_CHANNELS + 3] = sc##p.hi; \
+    acc[(2 * (p)) * SPLAT_CHANNELS + 4] = sw##p.lo; acc[(2 * (p) + 1) * SPLAT_CHANNELS + 4] = sw##p.hi;
+    SPLAT_PAIR_OUT(0) SPLAT_PAIR_OUT(1) SPLAT_PAIR_OUT(2) SPLAT_PAIR_OUT(3)
+    const int span = SPLAT_SPAN;
+    __global float8* t = table + (size_t)q * span * SPLAT_CHANNELS;
+    a1.w = (float)n_samples;
+    if (accumulate) {
+        for (int j = 0; j < span * SPLAT_CHANNELS; ++j) t[j] += acc[j];
+        aov_sum0[q] += a0;
+        aov_sum1[q] += a1;
+    } else {
+        for (int j = 0; j < span * SPLAT_CHANNELS; ++j) t[j] = acc[j];
+        aov_sum0[q] = a0;
+        aov_sum1[q] = a1;
+    }
+}
+
+// sum_wl, sum_w of every region pixel from the tables of the tile pixels within m.
+__kernel void splat_resolve(
+    int tile_x0, int tile_y0, int tile_w, int tile_h,
+    int region_x0, int region_y0, int region_w, int region_h, int margin,
+    __global const float* restrict table,
+    __global float4* restrict sum_wl,
+    __global float* restrict sum_w)
+{
+    const int gid = get_global_id(0);
+    if (gid >= region_w * region_h) return;
+    const int rx = region_x0 + gid % region_w;
+    const int ry = region_y0 + gid / region_w;
+    const int span = 2 * margin + 1;
+    const int qx0 = max(tile_x0, rx - margin), qx1 = min(tile_x0 + tile_w - 1, rx + margin);
+    const int qy0 = max(tile_y0, ry - margin), qy1 = min(tile_y0 + tile_h - 1, ry + margin);
+    float4 acc = (float4)(0.0f);
+    float accw = 0.0f;
+    for (int qy = qy0; qy <= qy1; ++qy) {
+        const int j = ry - qy + margin;
+        for (int qx = qx0; qx <= qx1; ++qx) {
+            const int q = (qy - tile_y0) * tile_w + (qx - tile_x0);
+            __global const float* e = table + ((size_t)q * span + j) * SPLAT_CHANNELS * 8 + (rx - qx + margin);
+            acc += (float4)(e[0], e[8], e[16], e[24]);
+            accw += e[32];
+        }
+    }
+    sum_wl[gid] = acc;
+    sum_w[gid] = accw;
 }

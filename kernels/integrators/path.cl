@@ -1,20 +1,120 @@
 // Unidirectional path tracing: where a pixel sample's radiance is computed.
 //
-// One work-item per (pixel, sample) of a tile pass. For each path vertex:
+// For each path vertex:
 //   1. emission hit by the previous BSDF sample, weighted by MIS against light sampling
 //   2. next-event estimation: one light sample, shadow ray, MIS (power heuristic)
 //   3. BSDF importance sampling of the continuation, Russian roulette
 // max_depth counts segments (camera ray = 1), as Mitsuba's path integrator.
 // Outputs per sample: radiance + coverage, film position, and first-hit AOVs;
 // film/splat.cl filters them into the tile's pixel sums.
+//
+// SIMD across samples: each work-item traces LANES paths at once, one per lane
+// of float16 (LANES = 16; 8 also works) state vectors, with the lane-generic
+// sampler, camera, BSDF and light code (core/lanes.cl) and the packet ray
+// queries of integrators/packet_trace.cl. PoCL vectorises across work-items
+// only for loop-free kernels, so this is how the bounce loop uses the SIMD
+// units. A work-item owns LANES x rounds consecutive samples of the pass; a lane
+// whose path ends takes the next one not yet taken, so the lanes stay busy until
+// the work-item's samples run out. The random numbers of a sample depend only
+// on (seed, pixel, sample index, dimension), never on its lane or turn.
+#ifndef LANES
+#define LANES 16
+#endif
+#include "core/lanes.cl"
 #include "integrators/scene_data.cl"
 #include "lights/light.cl"
 #include "camera/pinhole.cl"
 #include "sampling/sobol_owen.cl"
+#include "integrators/packet_trace.cl"
 
-inline float power_heuristic(float a, float b) {
-    float a2 = a * a, b2 = b * b;
-    return (a2 + b2) > 0.0f ? a2 / (a2 + b2) : 0.0f;
+inline lf power_heuristic(lf a, lf b) {
+    lf a2 = a * a, b2 = b * b;
+    return (a2 + b2) > 0.0f ? a2 / (a2 + b2) : LF(0.0f);
+}
+
+#if LANES == 16
+#define LANE_IDS ((li)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15))
+#define LANE_BITS ((li)(1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096, 8192, 16384, 32768))
+#elif LANES == 8
+#define LANE_IDS ((li)(0, 1, 2, 3, 4, 5, 6, 7))
+#define LANE_BITS ((li)(1, 2, 4, 8, 16, 32, 64, 128))
+#endif
+
+// Shadow rays wait in a queue until a full packet of them is ready: next-event
+// estimation needs one in only some lanes (about 60 % on the Cornell box), and a
+// packet query costs the same however few lanes are active. An entry holds the
+// ray, the contribution its sample adds if the ray is unoccluded (the MIS-weighted
+// f Le / pdf times the path throughput) and the sample it belongs to; an
+// unoccluded entry adds its contribution to that sample's radiance in the output
+// buffer, which the path's own part is added to when it ends (so the order of
+// the two does not matter). The queue holds fewer than LANES entries between
+// bounces; a bounce adds at most LANES.
+#define SQ_VECS 2
+typedef struct {
+    lf ox[SQ_VECS], oy[SQ_VECS], oz[SQ_VECS], dx[SQ_VECS], dy[SQ_VECS], dz[SQ_VECS], tmax[SQ_VECS];
+    lf cr[SQ_VECS], cg[SQ_VECS], cb[SQ_VECS];
+    li item[SQ_VECS];
+    int n;
+} ShadowQueue;
+
+// Append the lanes of mask `bits` of v at dst[n...] (in lane order).
+#if LANES == 16 && defined(__AVX512F__)
+#define SQ_APPEND(dst, n, val, bits) \
+    __builtin_ia32_compressstoresf512_mask((void*)(((float*)(dst)) + (n)), (val), (unsigned short)(bits))
+#define SQ_APPEND_I(dst, n, val, bits) \
+    __builtin_ia32_compressstoresi512_mask((void*)(((int*)(dst)) + (n)), (val), (unsigned short)(bits))
+#else
+#define SQ_APPEND(dst, n, val, bits)                                               \
+    {                                                                              \
+        lf_lanes u_;                                                               \
+        u_.v = (val);                                                                \
+        int k_ = (n);                                                              \
+        for (int b_ = (bits); b_; b_ &= b_ - 1) ((float*)(dst))[k_++] = u_.a[__builtin_ctz(b_)]; \
+    }
+#define SQ_APPEND_I(dst, n, val, bits)                                             \
+    {                                                                              \
+        li_lanes u_;                                                               \
+        u_.v = (val);                                                                \
+        int k_ = (n);                                                              \
+        for (int b_ = (bits); b_; b_ &= b_ - 1) ((int*)(dst))[k_++] = u_.a[__builtin_ctz(b_)]; \
+    }
+#endif
+
+inline void shadow_push(ShadowQueue* q, int bits, lv3 o, lv3 d, lf tmax, lv3 c, li item) {
+    SQ_APPEND(q->ox, q->n, o.x, bits);
+    SQ_APPEND(q->oy, q->n, o.y, bits);
+    SQ_APPEND(q->oz, q->n, o.z, bits);
+    SQ_APPEND(q->dx, q->n, d.x, bits);
+    SQ_APPEND(q->dy, q->n, d.y, bits);
+    SQ_APPEND(q->dz, q->n, d.z, bits);
+    SQ_APPEND(q->tmax, q->n, tmax, bits);
+    SQ_APPEND(q->cr, q->n, c.x, bits);
+    SQ_APPEND(q->cg, q->n, c.y, bits);
+    SQ_APPEND(q->cb, q->n, c.z, bits);
+    SQ_APPEND_I(q->item, q->n, item, bits);
+    q->n += __builtin_popcount(bits);
+}
+
+// Trace the first min(n, LANES) entries and drop them from the queue.
+inline void shadow_trace(ShadowQueue* q, const SceneGeometry* geo, int packet_mode, __global float4* restrict out) {
+    const int m = q->n < LANES ? q->n : LANES;
+    const li active = LANE_IDS < m;
+    const li lit = active & !packet_occluded(geo, packet_mode, v3(q->ox[0], q->oy[0], q->oz[0]),
+                                             v3(q->dx[0], q->dy[0], q->dz[0]), q->tmax[0], active);
+    const li keep = lit & v3_all_finite(v3(q->cr[0], q->cg[0], q->cb[0]));
+    lf_lanes r, g, b;
+    li_lanes it;
+    r.v = q->cr[0]; g.v = q->cg[0]; b.v = q->cb[0]; it.v = q->item[0];
+    for (int bits = lane_bits(keep); bits; bits &= bits - 1) {
+        const int l = __builtin_ctz(bits);
+        out[it.a[l]] += (float4)(r.a[l], g.a[l], b.a[l], 0.0f);
+    }
+    q->ox[0] = q->ox[1]; q->oy[0] = q->oy[1]; q->oz[0] = q->oz[1];
+    q->dx[0] = q->dx[1]; q->dy[0] = q->dy[1]; q->dz[0] = q->dz[1];
+    q->tmax[0] = q->tmax[1];
+    q->cr[0] = q->cr[1]; q->cg[0] = q->cg[1]; q->cb[0] = q->cb[1];
+    q->item[0] = q->item[1];
+    q->n -= m;
 }
 
 __kernel void path_trace(
@@ -25,138 +125,220 @@ __kernel void path_trace(
     int tile_x0, int tile_y0, int tile_w, int tile_h,
     int sample0, int n_samples,
     uint seed, uint sampler_kind, int max_depth, int rr_depth,
+    int rounds, int packet_mode,
     __global float4* restrict out_radiance,   // rgb, coverage
     __global float2* restrict out_film,       // film position in pixels
     __global float4* restrict out_aov0,       // depth, normal xyz
     __global float4* restrict out_aov1)       // albedo rgb, 1
 {
-    int gid = get_global_id(0);
-    int tile_pixels = tile_w * tile_h;
-    if (gid >= tile_pixels * n_samples) return;
+    const int n_items = tile_w * tile_h * n_samples;
+    const int base = get_global_id(0) * LANES * rounds;
+    if (base >= n_items) return;
+    const int end = min(n_items, base + LANES * rounds);
     GEOMETRY_INIT(geo);
     SCENE_DATA_INIT(sd);
+    const Camera cam = camera_make(cam_origin, cam_right, cam_up, cam_forward, film_w, film_h);
+    const float depth_scale = 1.0f / __builtin_sqrtf(dot(cam.forward, cam.forward));
+    const float3 env_Le = environment_radiance(&sd);
+    const int env_on = env_Le.x > 0.0f || env_Le.y > 0.0f || env_Le.z > 0.0f;
+    const float env_pdf = environment_pdf(&sd);
 
-    // Consecutive work-items take neighbouring pixels at the same sample index: coherent rays.
-    int s_local = gid / tile_pixels;
-    int p_local = gid - s_local * tile_pixels;
-    int px = tile_x0 + p_local % tile_w;
-    int py = tile_y0 + p_local / tile_w;
-    uint sample_index = (uint)(sample0 + s_local);
+    // Per-lane path state.
+    int next_item = base;     // the work-item's next sample not yet taken by a lane
+    li item = LI(base);       // each lane's current sample
+    li alive = LI(0);
+    li depth = LI(0);
+    lv3 o = v3_uni(cam.origin), d = v3_splat(LF(0.0f));
+    lv3 L = v3_splat(LF(0.0f)), beta = v3_splat(LF(0.0f));
+    lf coverage = LF(0.0f);
+    lf prev_pdf = LF(0.0f);   // solid-angle pdf of the BSDF sample that made this segment
+    li prev_delta = LI(0);    // camera rays count as delta: emitters they see get weight 1
+    lv3 prev_p = o;
+    lf eta_scale = LF(1.0f);  // removes radiance scaling by refraction from the RR estimate
+    Sampler smp = sampler_start(seed, LU(0u), LU(0u), sampler_kind);
+    ShadowQueue sq;
+    sq.n = 0;
 
-    Sampler smp = sampler_start(seed, (uint)(py * film_w + px), sample_index, sampler_kind);
-    float2 film = (float2)((float)px, (float)py) + sampler_next_2d(&smp);
-    Camera cam = camera_make(cam_origin, cam_right, cam_up, cam_forward, film_w, film_h);
-    Ray ray = camera_ray(&cam, film);
-
-    float3 L = (float3)(0.0f);
-    float3 beta = (float3)(1.0f);
-    float coverage = 0.0f;
-    float4 aov0 = (float4)(0.0f);
-    float4 aov1 = (float4)(0.0f);
-    float prev_pdf = 0.0f;      // solid-angle pdf of the BSDF sample that made this segment
-    int prev_delta = 1;         // camera rays count as delta: emitters they see get weight 1
-    float3 prev_p = ray.o;
-    float eta_scale = 1.0f;     // removes radiance scaling by refraction from the RR estimate
-
-    for (int depth = 0; depth < max_depth; ++depth) {
-        Hit hit;
-        if (!scene_intersect(&geo, &ray, &hit)) {
-            float3 Le = environment_radiance(&sd);
-            if (any(Le > 0.0f)) {
-                float w = prev_delta ? 1.0f : power_heuristic(prev_pdf, environment_pdf(&sd));
-                L += beta * Le * w;
+    for (;;) {
+        // Lanes without a path take their next sample.
+        const li idle = !alive;
+        if (lany(idle) && next_item < end) {
+            // idle lanes take the next samples in lane order
+            li_lanes it;
+            it.v = item;
+            int take = 0;
+            for (int bits = lane_bits(idle); bits && next_item < end; bits &= bits - 1) {
+                const int l = __builtin_ctz(bits);
+                it.a[l] = next_item++;
+                take |= 1 << l;
             }
-            break;
-        }
-        Surface s = surface_at(&sd, &ray, &hit);
-        float3 wo = -ray.d;   // unit: camera and BSDF directions are normalised
-        if (depth == 0) {
-            coverage = 1.0f;
-            aov0 = (float4)(hit.t * dot(ray.d, cam.forward) * rsqrt(dot(cam.forward, cam.forward)), s.ns);
-        }
-
-        // 1. Emission reached by the BSDF sample (or the camera ray).
-        float3 Le = surface_emission(&sd, &s, wo);
-        if (any(Le > 0.0f)) {
-            float w = 1.0f;
-            if (!prev_delta && s.light >= 0)
-                w = power_heuristic(prev_pdf, light_pdf_at(&sd, s.light, prev_p, s.p, s.ng));
-            L += beta * Le * w;
-        }
-        if (depth + 1 >= max_depth) break;
-
-        // Orient the shading frame toward wo; one-sided materials are black from behind.
-        Material m = material_load(sd.materials, s.material);
-        if (depth == 0) aov1 = (float4)(material_albedo(&m), 1.0f);
-        int front = dot(s.ng, wo) > 0.0f;
-        float3 ng = front ? s.ng : -s.ng;
-        float3 ns = front ? s.ns : -s.ns;
-        float eta_rel = 1.0f;
-        if (m.type == MAT_DIELECTRIC) eta_rel = front ? m.p0 : 1.0f / m.p0;
-        else if (!front && !(m.flags & MAT_FLAG_TWO_SIDED) && (m.type == MAT_DIFFUSE || m.type == MAT_BLINN_PHONG)) break;
-        if (dot(ns, wo) <= 0.0f) ns = ng;   // shading normal facing away: fall back to geometry
-        float3 tt, tb;
-        onb_from_normal(ns, &tt, &tb);
-        float3 wo_l = to_local(wo, tt, tb, ns);
-
-        // 2. Next-event estimation (not for delta BSDFs: they cannot meet a sampled direction).
-        VertexSamples u = sampler_vertex(&smp, depth);
-        if (!material_is_delta(&m) && sd.n_lights > 0) {
-            LightSample ls;
-            if (light_sample(&sd, s.p, u.choose_light, u.light, &ls) && ls.pdf > 0.0f) {
-                float3 wi_l = to_local(ls.wi, tt, tb, ns);
-                // Reject directions on the wrong side of the true surface (shading-normal leaks).
-                if (wi_l.z > 0.0f && dot(ls.wi, ng) > 0.0f) {
-                    float3 f = bsdf_eval(&m, wo_l, wi_l);
-                    if (any(f > 0.0f)) {
-                        Ray shadow;
-                        shadow.o = offset_origin(s.p, ng, ls.wi);
-                        if (ls.dist >= RAY_TMAX_F) {
-                            shadow.d = ls.wi;
-                            shadow.tmax = RAY_TMAX_F;
-                        } else {
-                            // Aim at the sampled point; stop short of it by more than the origin offset.
-                            shadow.d = (s.p + ls.wi * ls.dist) - shadow.o;
-                            shadow.tmax = 1.0f - 1.0e-4f;
-                        }
-                        if (!scene_occluded(&geo, &shadow)) {
-                            float w = ls.delta ? 1.0f : power_heuristic(ls.pdf, bsdf_pdf(&m, wo_l, wi_l));
-                            L += beta * f * ls.Le * (w / ls.pdf);
-                        }
-                    }
+            item = it.v;
+            const li start = (LANE_BITS & take) != 0;
+            {
+                Sampler s2;
+                lv3 dir;
+                const lv2 film = camera_path_start(&cam, start ? item : LI(base), tile_x0, tile_y0, tile_w, tile_h,
+                                                   sample0, film_w, seed, sampler_kind, 1, &s2, &dir);
+                smp.pixel = start ? s2.pixel : smp.pixel;
+                smp.key = start ? s2.key : smp.key;
+                smp.skey = start ? s2.skey : smp.skey;
+                smp.index = start ? s2.index : smp.index;
+                smp.rindex = start ? s2.rindex : smp.rindex;
+                o = v3_sel(start, v3_uni(cam.origin), o);
+                d = v3_sel(start, dir, d);
+                prev_p = v3_sel(start, v3_uni(cam.origin), prev_p);
+                L = v3_sel(start, v3_splat(LF(0.0f)), L);
+                beta = v3_sel(start, v3_splat(LF(1.0f)), beta);
+                coverage = start ? LF(0.0f) : coverage;
+                prev_pdf = start ? LF(0.0f) : prev_pdf;
+                prev_delta = start | prev_delta;
+                eta_scale = start ? LF(1.0f) : eta_scale;
+                depth = start ? LI(0) : depth;
+                alive |= start;
+                lf_lanes fx, fy;
+                fx.v = film.x; fy.v = film.y;
+                for (int bits = take; bits; bits &= bits - 1) {
+                    const int l = __builtin_ctz(bits);
+                    out_film[it.a[l]] = (float2)(fx.a[l], fy.a[l]);
+                    out_radiance[it.a[l]] = (float4)(0.0f);   // shadow rays of the sample add to it
                 }
             }
         }
-
-        // 3. BSDF sampling of the next direction.
-        BsdfSample bs;
-        if (!bsdf_sample(&m, wo_l, u.choose_lobe, u.bsdf, eta_rel, &bs)) break;
-        float3 wi = to_world(bs.wi, tt, tb, ns);
-        // A reflection must leave on wo's side of the geometry, a refraction on the other.
-        int refracted = bs.wi.z < 0.0f;
-        if ((dot(wi, ng) > 0.0f) == refracted) break;
-        beta *= bs.weight;
-        eta_scale *= bs.eta * bs.eta;
-        prev_pdf = bs.pdf;
-        prev_delta = bs.delta;
-        prev_p = s.p;
-
-        // Russian roulette once the path has rr_depth segments (Mitsuba's rule).
-        if (depth + 1 >= rr_depth) {
-            float q = fmin(max3(beta) * eta_scale, 0.95f);
-            if (u.roulette >= q) break;
-            beta /= q;
+        if (!lany(alive)) {
+            while (sq.n > 0) shadow_trace(&sq, &geo, packet_mode, out_radiance);
+            break;
         }
-        if (!any(beta > 0.0f)) break;
-        ray.o = offset_origin(s.p, ng, wi);
-        ray.d = wi;
-        ray.tmax = RAY_TMAX_F;
-    }
+        const li first = alive & (depth == 0);
 
-    // A NaN or infinity would poison every pixel its filter reaches: drop the sample's radiance.
-    if (!all(isfinite(L))) L = (float3)(0.0f);
-    out_radiance[gid] = (float4)(L, coverage);
-    out_film[gid] = film;
-    out_aov0[gid] = aov0;
-    out_aov1[gid] = aov1;
+        lf t, hu, hv;
+        li prim;
+        const li hit = packet_closest(&geo, packet_mode, o, d, LF(RAY_TMAX_F), alive, &t, &hu, &hv, &prim);
+        li done = alive & !hit;
+        if (env_on) {
+            const li miss = done;
+            if (lany(miss)) {
+                const lf w = prev_delta ? LF(1.0f) : power_heuristic(prev_pdf, LF(env_pdf));
+                L = v3_sel(miss, v3_add(L, v3_scale(v3_mul(beta, v3_uni(env_Le)), w)), L);
+            }
+        }
+        li live = hit;   // lanes whose path goes on past this vertex
+        lv4 aov0 = v4(LF(0.0f), LF(0.0f), LF(0.0f), LF(0.0f));
+        lv3 albedo = v3_splat(LF(0.0f));
+        lf aov1w = LF(0.0f);
+        if (lany(hit)) {
+            const Surface s = surface_at_hit(&sd, o, d, t, hu, hv, prim);
+            const lv3 wo = v3_neg(d);   // unit: camera and BSDF directions are normalised
+            coverage = (first & hit) ? LF(1.0f) : coverage;
+            const li first_hit = first & hit;
+            if (lany(first_hit)) {
+                const lf z = LF(0.0f);
+                aov0 = v4(first_hit ? t * v3_dot(d, v3_uni(cam.forward)) * depth_scale : z, first_hit ? s.ns.x : z,
+                          first_hit ? s.ns.y : z, first_hit ? s.ns.z : z);
+            }
+
+            // 1. Emission reached by the BSDF sample (or the camera ray).
+            const lv3 Le = surface_emission(&sd, &s, wo);
+            const li emits = hit & v3_any_positive(Le);
+            if (lany(emits)) {
+                lf w = LF(1.0f);
+                const li mis = emits & !prev_delta & (s.light >= 0);
+                if (lany(mis))
+                    w = mis ? power_heuristic(prev_pdf, light_pdf_at(&sd, mis ? s.light : LI(0), prev_p, s.p, s.ng)) : w;
+                L = v3_sel(emits, v3_add(L, v3_scale(v3_mul(beta, Le), w)), L);
+            }
+            live &= depth + 1 < max_depth;
+
+            // Orient the shading frame toward wo; one-sided materials are black from behind.
+            const Material m = scene_material(&sd, live ? s.material : LI(0));
+            const li first_live = first & live;
+            if (lany(first_live)) {
+                albedo = v3_sel(first_live, material_albedo(&m), albedo);
+                aov1w = first_live ? LF(1.0f) : LF(0.0f);
+            }
+            const li front = v3_dot(s.ng, wo) > 0.0f;
+            const lv3 ng = v3_sel(front, s.ng, v3_neg(s.ng));
+            lv3 ns = v3_sel(front, s.ns, v3_neg(s.ns));
+            const li dielectric = m.type == MAT_DIELECTRIC;
+            const lf eta_rel = dielectric ? (front ? m.p0 : 1.0f / m.p0) : LF(1.0f);
+            live &= dielectric | front | ((m.flags & MAT_FLAG_TWO_SIDED) != 0) |
+                    !((m.type == MAT_DIFFUSE) | (m.type == MAT_BLINN_PHONG));
+            ns = v3_sel(v3_dot(ns, wo) <= 0.0f, ng, ns);   // shading normal facing away: fall back to geometry
+            lv3 tt, tb;
+            onb_from_normal(ns, &tt, &tb);
+            const lv3 wo_l = to_local(wo, tt, tb, ns);
+
+            const VertexSamples u = sampler_vertex(&smp, depth);
+            // 2. Next-event estimation (not for delta BSDFs: they cannot meet a sampled direction).
+            const li nee = live & !material_is_delta(&m) & LMASK(sd.n_lights > 0);
+            if (lany(nee)) {
+                LightSample ls;
+                lv3 wi_l, f, so, sdir;
+                lf stmax;
+                const li ok = nee & nee_sample(&sd, &m, s.p, ng, tt, tb, ns, wo_l, u.choose_light, u.light, &ls, &wi_l,
+                                               &f, &so, &sdir, &stmax);
+                if (lany(ok)) {
+                    lf w = LF(1.0f);
+                    const li mis = ok & !ls.delta;
+                    if (lany(mis)) w = mis ? power_heuristic(ls.pdf, bsdf_pdf(&m, wo_l, wi_l)) : w;
+                    const lv3 c = v3_scale(v3_mul(v3_mul(beta, f), ls.Le), w / ls.pdf);
+                    shadow_push(&sq, lane_bits(ok), so, sdir, stmax, c, item);
+                    if (sq.n >= LANES) shadow_trace(&sq, &geo, packet_mode, out_radiance);
+                }
+            }
+
+            // 3. BSDF sampling of the next direction.
+            BsdfSample bs;
+            live &= bsdf_sample(&m, wo_l, u.choose_lobe, u.bsdf, eta_rel, &bs);
+            const lv3 wi = to_world(bs.wi, tt, tb, ns);
+            // A reflection must leave on wo's side of the geometry, a refraction on the other.
+            const li refracted = bs.wi.z < 0.0f;
+            live &= (v3_dot(wi, ng) > 0.0f) != refracted;
+            beta = v3_sel(live, v3_mul(beta, bs.weight), beta);
+            eta_scale = live ? eta_scale * (bs.eta * bs.eta) : eta_scale;
+            prev_pdf = live ? bs.pdf : prev_pdf;
+            prev_delta = live ? bs.delta : prev_delta;
+            prev_p = v3_sel(live, s.p, prev_p);
+
+            // Russian roulette once the path has rr_depth segments (Mitsuba's rule).
+            const li rr = live & (depth + 1 >= rr_depth);
+            if (lany(rr)) {
+                const lf q = lf_min(v3_max3(beta) * eta_scale, LF(0.95f));
+                live &= !rr | (u.roulette < q);
+                beta = v3_sel(rr & live, v3_scale(beta, 1.0f / q), beta);
+            }
+            live &= v3_any_positive(beta);
+            o = v3_sel(live, offset_origin(s.p, ng, wi), o);
+            d = v3_sel(live, wi, d);
+            done |= hit & !live;
+        }
+
+        // First-hit AOVs, once per path.
+        if (lany(first)) {
+            lf_lanes a0, a1, a2, a3, b0, b1, b2, b3;
+            li_lanes it;
+            a0.v = aov0.x; a1.v = aov0.y; a2.v = aov0.z; a3.v = aov0.w;
+            b0.v = albedo.x; b1.v = albedo.y; b2.v = albedo.z; b3.v = aov1w;
+            it.v = item;
+            for (int bits = lane_bits(first); bits; bits &= bits - 1) {
+                const int l = __builtin_ctz(bits);
+                out_aov0[it.a[l]] = (float4)(a0.a[l], a1.a[l], a2.a[l], a3.a[l]);
+                out_aov1[it.a[l]] = (float4)(b0.a[l], b1.a[l], b2.a[l], b3.a[l]);
+            }
+        }
+        // Finished paths add their radiance to their shadow rays': a NaN or infinity
+        // would poison every pixel its filter reaches, so such a part is dropped.
+        if (lany(done)) {
+            L = v3_sel(v3_all_finite(L), L, v3_splat(LF(0.0f)));
+            lf_lanes r, g, b, c;
+            li_lanes it;
+            r.v = L.x; g.v = L.y; b.v = L.z; c.v = coverage;
+            it.v = item;
+            for (int bits = lane_bits(done); bits; bits &= bits - 1) {
+                const int l = __builtin_ctz(bits);
+                out_radiance[it.a[l]] += (float4)(r.a[l], g.a[l], b.a[l], c.a[l]);
+            }
+            alive &= !done;
+        }
+        depth += 1;
+    }
 }

@@ -94,18 +94,13 @@ __kernel void photon_gather(
     __global float4* restrict out_aov1)
 {
     int gid = get_global_id(0);
-    int tile_pixels = tile_w * tile_h;
-    if (gid >= tile_pixels * n_samples) return;
+    if (gid >= tile_w * tile_h * n_samples) return;
     GEOMETRY_INIT(geo);
     SCENE_DATA_INIT(sd);
-    int s_local = gid / tile_pixels;
-    int p_local = gid - s_local * tile_pixels;
-    int px = tile_x0 + p_local % tile_w;
-    int py = tile_y0 + p_local / tile_w;
-    Sampler smp = sampler_start(seed, (uint)(py * film_w + px), (uint)(sample0 + s_local), 0u);
-    float2 film = (float2)((float)px, (float)py) + sampler_next_2d(&smp);
     Camera cam = camera_make(cam_origin, cam_right, cam_up, cam_forward, film_w, film_h);
-    Ray ray = camera_ray(&cam, film);
+    Sampler smp;
+    float2 film;
+    Ray ray = camera_path_ray(&cam, gid, tile_x0, tile_y0, tile_w, tile_h, sample0, film_w, seed, 0u, 1, &smp, &film);
 
     float3 L = (float3)(0.0f), beta = (float3)(1.0f);
     float coverage = 0.0f;
@@ -140,17 +135,12 @@ __kernel void photon_gather(
         if (!material_is_delta(&m)) {
             // Direct light: light sampling alone (the photons carry no direct light).
             LightSample ls;
-            if (use_nee && light_sample(&sd, s.p, u1d.x, sampler_next_2d(&smp), &ls) && ls.pdf > 0.0f) {
-                float3 wi_l = to_local(ls.wi, tt, tb, ns);
-                if (wi_l.z > 0.0f && dot(ls.wi, ng) > 0.0f) {
-                    float3 f = bsdf_eval(&m, wo_l, wi_l);
-                    Ray shadow;
-                    shadow.o = offset_origin(s.p, ng, ls.wi);
-                    if (ls.dist >= RAY_TMAX_F) { shadow.d = ls.wi; shadow.tmax = RAY_TMAX_F; }
-                    else { shadow.d = (s.p + ls.wi * ls.dist) - shadow.o; shadow.tmax = 1.0f - 1.0e-4f; }
-                    if (any(f > 0.0f) && !scene_occluded(&geo, &shadow)) L += beta * f * ls.Le / ls.pdf;
-                }
-            }
+            float3 wi_l, f;
+            Ray shadow;
+            if (use_nee && nee_sample(&sd, &m, s.p, ng, tt, tb, ns, wo_l, u1d.x, sampler_next_2d(&smp), &ls, &wi_l, &f,
+                                      &shadow.o, &shadow.d, &shadow.tmax) &&
+                !scene_occluded(&geo, &shadow))
+                L += beta * f * ls.Le / ls.pdf;
             L += beta * photon_estimate(&m, s.p, wo_l, tt, tb, ns, ng, ph_pos, ph_dir, ph_power, ph_cells,
                                         ph_mask, ph_grid, r_max, k_max);
             break;

@@ -9,12 +9,21 @@
 //   sphere_info int4 per sphere: (material, light or -1, emission or -1, flags)
 //   emissions   float4 per emitting shape: radiance rgb
 //   lights      float4 x3 per light: (type, index, flags, pmf), (rgb, area), (position, 0)
-//   light_cdf   float per light: inclusive cumulative selection probability
+//   light_table float2 per light: the alias table of the selection pmf (Walker/Vose):
+//               (probability of keeping column i, alias index as int bits)
+//   tri_ng      float4 per triangle: unit geometric normal, w = 1 where shading normals exist
+//   tables      lane tables (worker/scene_compile.py: lane_tables): the same light,
+//               alias and material data by field, LANE_TABLE_W columns per row, for
+//               scenes with at most LANE_TABLE_W lights (materials): a packet reads a
+//               field for all its lanes with one register permute, not a gather
 // flags: bit 0 emission two-sided, bit 1 normals flipped (spheres)
+//
+// Lane-generic (core/lanes.cl): a Surface holds one hit or a packet's.
 #ifndef INTEGRATORS_SCENE_DATA_CL
 #define INTEGRATORS_SCENE_DATA_CL
 
 #include "geometry/scene_intersect.cl"
+#include "core/lanes.cl"
 #include "bsdfs/bsdf.cl"
 
 #define PRIM_FLAG_EMIT_TWO_SIDED 1
@@ -29,10 +38,36 @@ typedef struct {
     __global const float4* materials;
     __global const float4* emissions;
     __global const float4* lights;
-    __global const float* light_cdf;
+    __global const float2* light_table;
+    __global const float4* tri_ng;
+    __global const float* tables;
     int n_lights;
     int env_light;
+    int n_materials;
 } SceneData;
+
+// Rows of the lane tables (LT_* in worker/scene_compile.py).
+#define LT_LIGHT_TYPE 0
+#define LT_LIGHT_INDEX 1
+#define LT_LIGHT_FLAGS 2
+#define LT_LIGHT_PMF 3
+#define LT_LIGHT_LE 4
+#define LT_LIGHT_AREA 7
+#define LT_LIGHT_P 8
+#define LT_LIGHT_E1 11
+#define LT_LIGHT_E2 14
+#define LT_LIGHT_N 17
+#define LT_ALIAS_KEEP 20
+#define LT_ALIAS_INDEX 21
+#define LT_MAT 22
+#define LT_ROW(sd, r) ((sd)->tables + (r) * LANE_TABLE_W)
+#ifdef SCENE_NO_LANE_TABLES   // tests: the gather paths on any scene
+#define LIGHT_TABLES(sd) 0
+#define MATERIAL_TABLES(sd) 0
+#else
+#define LIGHT_TABLES(sd) ((sd)->n_lights <= LANE_TABLE_W)
+#define MATERIAL_TABLES(sd) ((sd)->n_materials <= LANE_TABLE_W)
+#endif
 
 #define SCENE_DATA_PARAMS                                                         \
     __global const float4* restrict sd_tri_verts,                                \
@@ -43,8 +78,10 @@ typedef struct {
     __global const float4* restrict sd_materials,                                \
     __global const float4* restrict sd_emissions,                                \
     __global const float4* restrict sd_lights,                                   \
-    __global const float* restrict sd_light_cdf,                                 \
-    int sd_n_lights, int sd_env_light
+    __global const float2* restrict sd_light_table,                              \
+    __global const float4* restrict sd_tri_ng,                                   \
+    __global const float* restrict sd_tables,                                    \
+    int sd_n_lights, int sd_env_light, int sd_n_materials
 
 #define SCENE_DATA_INIT(sd)                                                       \
     SceneData sd;                                                                 \
@@ -52,51 +89,67 @@ typedef struct {
     sd.tri_info = sd_tri_info; sd.spheres = sd_spheres;                           \
     sd.sphere_info = sd_sphere_info; sd.materials = sd_materials;                 \
     sd.emissions = sd_emissions; sd.lights = sd_lights;                           \
-    sd.light_cdf = sd_light_cdf; sd.n_lights = sd_n_lights;                       \
-    sd.env_light = sd_env_light
+    sd.light_table = sd_light_table; sd.n_lights = sd_n_lights;                   \
+    sd.tri_ng = sd_tri_ng; sd.tables = sd_tables;                                 \
+    sd.env_light = sd_env_light; sd.n_materials = sd_n_materials
 
 // A surface point seen by a ray.
 typedef struct {
-    float3 p;      // position
-    float3 ng;     // geometric normal (the emitting / front side)
-    float3 ns;     // shading normal, same hemisphere as ng
-    int material;
-    int light;     // index in the light list, or -1
-    int emission;  // index in emissions, or -1
-    int flags;
+    lv3 p;      // position
+    lv3 ng;     // geometric normal (the emitting / front side)
+    lv3 ns;     // shading normal, same hemisphere as ng
+    li material;
+    li light;     // index in the light list, or -1
+    li emission;  // index in emissions, or -1
+    li flags;
 } Surface;
 
-inline Surface surface_at(const SceneData* sd, const Ray* ray, const Hit* hit) {
+// The surface of a hit at distance t along o + t d: prim >= 0 a triangle (u, v
+// its barycentrics), prim < 0 the sphere -(prim + 1). prim must be a valid
+// primitive in every lane.
+inline Surface surface_at_hit(const SceneData* sd, lv3 o, lv3 d, lf t, lf u, lf v, li prim) {
     Surface s;
-    int4 info;
-    if (HIT_IS_SPHERE(*hit)) {
-        int i = HIT_SPHERE_INDEX(*hit);
-        float4 sph = sd->spheres[i];
-        info = sd->sphere_info[i];
-        float3 p = ray->o + hit->t * ray->d;
-        float3 n = normalize(p - sph.xyz);
-        s.p = sph.xyz + sph.w * n;  // re-project: removes the error of o + t d
-        if (info.w & PRIM_FLAG_FLIPPED) n = -n;
-        s.ng = n;
-        s.ns = n;
-    } else {
-        int i = hit->prim;
-        float3 p0 = sd->tri_verts[3 * i + 0].xyz;
-        float3 p1 = sd->tri_verts[3 * i + 1].xyz;
-        float3 p2 = sd->tri_verts[3 * i + 2].xyz;
-        float b0 = 1.0f - hit->u - hit->v;
-        s.p = b0 * p0 + hit->u * p1 + hit->v * p2;  // barycentric: more precise than o + t d
-        s.ng = normalize(cross(p1 - p0, p2 - p0));
-        float4 n0 = sd->tri_normals[3 * i + 0];
-        if (n0.w > 0.0f) {
-            float3 n = b0 * n0.xyz + hit->u * sd->tri_normals[3 * i + 1].xyz + hit->v * sd->tri_normals[3 * i + 2].xyz;
-            float len = length(n);
-            s.ns = len > 1e-12f ? n / len : s.ng;
-            if (dot(s.ns, s.ng) < 0.0f) s.ns = -s.ns;
-        } else {
-            s.ns = s.ng;
+    li sph = prim < 0;
+    li4 info;
+    info.x = info.y = info.z = info.w = LI(0);
+    s.p = s.ng = s.ns = v3_splat(LF(0.0f));
+    if (!lall(sph)) {
+        li i = sph ? LI(0) : prim;
+        // o + t d: its rounding (~1e-7 t) is far below the origin offset of the next ray
+        s.p = v3_madd(o, d, t);
+        const lv4 g = gather_f4(sd->tri_ng, i);
+        s.ng = v4_xyz(g);
+        s.ns = s.ng;
+        li smooth = g.w > 0.0f;
+        if (lany(smooth)) {
+            li i3 = 3 * i;
+            lf b0 = 1.0f - u - v;
+            lv3 n0 = gather_f3(sd->tri_normals, i3);
+            lv3 n1 = gather_f3(sd->tri_normals, i3 + 1);
+            lv3 n2 = gather_f3(sd->tri_normals, i3 + 2);
+            lv3 n = v3_add(v3_add(v3_scale(n0, b0), v3_scale(n1, u)), v3_scale(n2, v));
+            lf len = v3_length(n);
+            lv3 ns = v3_sel(len > 1e-12f, v3_scale(n, 1.0f / len), s.ng);
+            ns = v3_sel(v3_dot(ns, s.ng) < 0.0f, v3_neg(ns), ns);
+            s.ns = v3_sel(smooth, ns, s.ng);
         }
-        info = sd->tri_info[i];
+        info = gather_i4(sd->tri_info, i);
+    }
+    if (lany(sph)) {
+        li i = sph ? -prim - 1 : LI(0);
+        lv4 c = gather_f4(sd->spheres, i);
+        li4 si = gather_i4(sd->sphere_info, i);
+        lv3 centre = v4_xyz(c);
+        lv3 n = v3_normalize(v3_sub(v3_madd(o, d, t), centre));
+        lv3 p = v3_madd(centre, n, c.w);  // re-project: removes the error of o + t d
+        n = v3_sel((si.w & PRIM_FLAG_FLIPPED) != 0, v3_neg(n), n);
+        s.p = v3_sel(sph, p, s.p);
+        s.ng = v3_sel(sph, n, s.ng);
+        s.ns = v3_sel(sph, n, s.ns);
+        info.x = sph ? si.x : info.x;
+        info.y = sph ? si.y : info.y;
+        info.z = sph ? si.z : info.z;
+        info.w = sph ? si.w : info.w;
     }
     s.material = info.x;
     s.light = info.y;
@@ -105,17 +158,29 @@ inline Surface surface_at(const SceneData* sd, const Ray* ray, const Hit* hit) {
     return s;
 }
 
+// The material of index `index` (per lane): from the lane tables where the scene has few.
+inline Material scene_material(const SceneData* sd, li index) {
+    return material_load_from(sd->materials, MATERIAL_TABLES(sd) ? LT_ROW(sd, LT_MAT) : 0, index);
+}
+
 // Radiance leaving an emitting surface toward w (unit, pointing away from it).
-inline float3 surface_emission(const SceneData* sd, const Surface* s, float3 w) {
-    if (s->emission < 0) return (float3)(0.0f);
-    if (dot(s->ng, w) <= 0.0f && !(s->flags & PRIM_FLAG_EMIT_TWO_SIDED)) return (float3)(0.0f);
-    return sd->emissions[s->emission].xyz;
+inline lv3 surface_emission(const SceneData* sd, const Surface* s, lv3 w) {
+    li emits = (s->emission >= 0) & ((v3_dot(s->ng, w) > 0.0f) | ((s->flags & PRIM_FLAG_EMIT_TWO_SIDED) != 0));
+    lv3 Le = v3_splat(LF(0.0f));
+    if (lany(emits)) Le = v3_sel(emits, gather_f3(sd->emissions, emits ? s->emission : LI(0)), Le);
+    return Le;
 }
 
 // Offset a ray origin off the surface along the geometric normal, to the side of w.
-inline float3 offset_origin(float3 p, float3 ng, float3 w) {
-    float eps = 2.0e-5f * (1.0f + max3(fabs(p)));
-    return p + (dot(w, ng) >= 0.0f ? eps : -eps) * ng;
+inline lv3 offset_origin(lv3 p, lv3 ng, lv3 w) {
+    lf eps = 2.0e-5f * (1.0f + v3_max3(v3_abs(p)));
+    return v3_madd(p, ng, v3_dot(w, ng) >= 0.0f ? eps : -eps);
 }
+
+#if LANES == 1
+inline Surface surface_at(const SceneData* sd, const Ray* ray, const Hit* hit) {
+    return surface_at_hit(sd, ray->o, ray->d, hit->t, hit->u, hit->v, hit->prim);
+}
+#endif
 
 #endif

@@ -104,24 +104,11 @@ inline float3 surface_radiance(const SceneGeometry* geo, const SceneData* sd, co
     float4 u1d = sampler_next_4x1d(smp);
     float2 u2 = sampler_next_2d(smp);
     LightSample ls;
-    if (light_sample(sd, s->p, u1d.x, u2, &ls) && ls.pdf > 0.0f) {
-        float3 wi_l = to_local(ls.wi, tt, tb, ns);
-        if (wi_l.z > 0.0f && dot(ls.wi, ng) > 0.0f) {
-            float3 f = bsdf_eval(&m, wo_l, wi_l);
-            if (any(f > 0.0f)) {
-                Ray shadow;
-                shadow.o = offset_origin(s->p, ng, ls.wi);
-                if (ls.dist >= RAY_TMAX_F) {
-                    shadow.d = ls.wi;
-                    shadow.tmax = RAY_TMAX_F;
-                } else {
-                    shadow.d = (s->p + ls.wi * ls.dist) - shadow.o;
-                    shadow.tmax = 1.0f - 1.0e-4f;
-                }
-                if (!scene_occluded(geo, &shadow)) L += f * ls.Le / ls.pdf;
-            }
-        }
-    }
+    float3 wi_l, f;
+    Ray shadow;
+    if (nee_sample(sd, &m, s->p, ng, tt, tb, ns, wo_l, u1d.x, u2, &ls, &wi_l, &f, &shadow.o, &shadow.d, &shadow.tmax) &&
+        !scene_occluded(geo, &shadow))
+        L += f * ls.Le / ls.pdf;
     return L;
 }
 
@@ -151,20 +138,13 @@ __kernel void volume_render(
     GEOMETRY_INIT(geo);
     SCENE_DATA_INIT(sd);
 
-    int s_local = gid / tile_pixels;
-    int p_local = gid - s_local * tile_pixels;
-    int px = tile_x0 + p_local % tile_w;
-    int py = tile_y0 + p_local / tile_w;
-    uint sample_index = (uint)(sample0 + s_local);
-
     // Dimensions: 0-1 film position, 2 first-step offset, 3-5 the surface's light sample.
-    Sampler smp = sampler_start(seed, (uint)(py * film_w + px), sample_index, 0u);
-    float2 film = (float2)((float)px, (float)py);
-    film += jitter ? sampler_next_2d(&smp) : (float2)(0.5f);
+    Camera cam = camera_make(cam_origin, cam_right, cam_up, cam_forward, film_w, film_h);
+    Sampler smp;
+    float2 film;
+    Ray ray = camera_path_ray(&cam, gid, tile_x0, tile_y0, tile_w, tile_h, sample0, film_w, seed, 0u, jitter, &smp, &film);
     float u_offset = jitter ? sampler_next_1d(&smp) : 0.5f;
     smp.dim = 3u;
-    Camera cam = camera_make(cam_origin, cam_right, cam_up, cam_forward, film_w, film_h);
-    Ray ray = camera_ray(&cam, film);
     float inv_fwd = rsqrt(dot(cam.forward, cam.forward));
     float depth_scale = dot(ray.d, cam.forward) * inv_fwd;   // distance along the ray -> depth
     float3 v = -ray.d;

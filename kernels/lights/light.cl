@@ -1,13 +1,14 @@
 // Light sampling for next-event estimation, and the matching densities for MIS.
 //
 // A light is picked with probability proportional to its power (the host's
-// light_cdf), then:
+// alias table: one lookup, no search), then:
 //   triangle emitter  uniform point on the triangle (pdf 1/A), converted to solid angle
 //   sphere emitter    uniform direction in the cone it subtends (pdf 1/(2 pi (1 - cos_max)));
 //                     from inside the sphere, a uniform point on it
 //   point light       its position (a delta light: no MIS)
 //   environment       a uniform direction on the sphere (pdf 1/(4 pi))
 // All pdfs returned here are solid-angle densities times the selection pmf.
+// Lane-generic (core/lanes.cl): each light type's code runs when any lane chose one.
 #ifndef LIGHTS_LIGHT_CL
 #define LIGHTS_LIGHT_CL
 
@@ -23,50 +24,124 @@
 #define SMALL_SIN2_F 0.00068523f
 
 typedef struct {
-    float3 wi;     // unit direction from the shading point to the light
-    float dist;    // distance to the sampled point (RAY_TMAX_F for the environment)
-    float3 Le;     // radiance (intensity / d^2 for a point light) arriving along -wi
-    float pdf;     // solid-angle pdf times pmf (delta lights: the pmf)
-    int delta;
+    lv3 wi;     // unit direction from the shading point to the light
+    lf dist;    // distance to the sampled point (RAY_TMAX_F for the environment)
+    lv3 Le;     // radiance (intensity / d^2 for a point light) arriving along -wi
+    lf pdf;     // solid-angle pdf times pmf (delta lights: the pmf)
+    li delta;   // a delta light (mask)
 } LightSample;
 
-inline int light_select(const SceneData* sd, float u) {
-    int lo = 0, hi = sd->n_lights - 1;
-    while (lo < hi) {  // first index whose inclusive cdf exceeds u
-        int mid = (lo + hi) >> 1;
-        if (sd->light_cdf[mid] > u) hi = mid; else lo = mid + 1;
+// The light of selection number u in [0, 1): column i = floor(u n), kept with
+// probability table[i].x (tested with the fraction u n - i, itself uniform), else its alias.
+inline li light_select(const SceneData* sd, lf u) {
+    lf x = u * (float)sd->n_lights;
+    li i = lf_to_li(x);
+    i = i < sd->n_lights - 1 ? i : LI(sd->n_lights - 1);
+    lf f = x - li_to_lf(i);
+    lf keep, alias;
+    if (LIGHT_TABLES(sd)) {
+        keep = lane_table(LT_ROW(sd, LT_ALIAS_KEEP), i);
+        alias = lane_table(LT_ROW(sd, LT_ALIAS_INDEX), i);
+    } else {
+        __global const float* t = (__global const float*)sd->light_table;
+        keep = gather_f(t, i << 1);
+        alias = gather_f(t + 1, i << 1);
     }
-    return lo;
+    return f < keep ? i : lf_as_li(alias);
 }
 
-inline float sphere_cone_pdf(float3 x, float4 sph) {
-    float3 dc = sph.xyz - x;
-    float d2 = dot(dc, dc);
-    float sin2_max = sph.w * sph.w / d2;
-    float one_minus_cos = sin2_max < SMALL_SIN2_F ? 0.5f * sin2_max : 1.0f - safe_sqrt(1.0f - sin2_max);
+// The fields of light `light` (per lane) that sampling and pdfs read: from the
+// lane tables where the scene has few lights, else from the light records.
+typedef struct {
+    li type;
+    li index;    // the emitting triangle or sphere
+    li flags;
+    lf pmf;
+    lv3 Le;
+    lf area;
+} LightHead;
+
+inline LightHead light_head(const SceneData* sd, li light) {
+    LightHead h;
+    if (LIGHT_TABLES(sd)) {
+        h.type = lf_to_li(lane_table(LT_ROW(sd, LT_LIGHT_TYPE), light));
+        h.index = lf_to_li(lane_table(LT_ROW(sd, LT_LIGHT_INDEX), light));
+        h.flags = lf_to_li(lane_table(LT_ROW(sd, LT_LIGHT_FLAGS), light));
+        h.pmf = lane_table(LT_ROW(sd, LT_LIGHT_PMF), light);
+        h.Le = lane_table3(LT_ROW(sd, LT_LIGHT_LE), light);
+        h.area = lane_table(LT_ROW(sd, LT_LIGHT_AREA), light);
+    } else {
+        const lv4 a = gather_f4(sd->lights, 3 * light);
+        const lv4 c = gather_f4(sd->lights, 3 * light + 1);
+        h.type = lf_to_li(a.x);
+        h.index = lf_to_li(a.y);
+        h.flags = lf_to_li(a.z);
+        h.pmf = a.w;
+        h.Le = v4_xyz(c);
+        h.area = c.w;
+    }
+    return h;
+}
+
+// Emitting triangle `tri` of light `light`: p0, the edges p1 - p0, p2 - p0 and the unit normal.
+inline void light_triangle(const SceneData* sd, li light, li tri, lv3* p0, lv3* e1, lv3* e2, lv3* n) {
+    if (LIGHT_TABLES(sd)) {
+        *p0 = lane_table3(LT_ROW(sd, LT_LIGHT_P), light);
+        *e1 = lane_table3(LT_ROW(sd, LT_LIGHT_E1), light);
+        *e2 = lane_table3(LT_ROW(sd, LT_LIGHT_E2), light);
+        *n = lane_table3(LT_ROW(sd, LT_LIGHT_N), light);
+    } else {
+        const li t3 = 3 * tri;
+        *p0 = gather_f3(sd->tri_verts, t3);
+        *e1 = v3_sub(gather_f3(sd->tri_verts, t3 + 1), *p0);
+        *e2 = v3_sub(gather_f3(sd->tri_verts, t3 + 2), *p0);
+        *n = v3_normalize(v3_cross(*e1, *e2));
+    }
+}
+
+// Emitting sphere `index` of light `light`: (centre, radius).
+inline lv4 light_sphere(const SceneData* sd, li light, li index) {
+    if (LIGHT_TABLES(sd)) {
+        const lv3 c = lane_table3(LT_ROW(sd, LT_LIGHT_P), light);
+        return v4(c.x, c.y, c.z, lane_table(LT_ROW(sd, LT_LIGHT_E1), light));
+    }
+    return gather_f4(sd->spheres, index);
+}
+
+// A uniform point on the emitting triangle of light `light` (triangle `tri`) and its
+// unit normal (the emitting side). Shared by next-event estimation and photon emission.
+inline void light_triangle_point(const SceneData* sd, li light, li tri, lv2 u, lv3* p, lv3* n) {
+    lv3 p0, e1, e2;
+    light_triangle(sd, light, tri, &p0, &e1, &e2, n);
+    const lv2 b = square_to_uniform_triangle(u);
+    *p = v3_add(p0, v3_add(v3_scale(e1, b.x), v3_scale(e2, b.y)));
+}
+
+inline lf sphere_cone_pdf(lv3 x, lv4 sph) {
+    lv3 dc = v3_sub(v4_xyz(sph), x);
+    lf d2 = v3_dot(dc, dc);
+    lf sin2_max = sph.w * sph.w / d2;
+    lf one_minus_cos = sin2_max < SMALL_SIN2_F ? 0.5f * sin2_max : 1.0f - lf_safe_sqrt(1.0f - sin2_max);
     return 1.0f / (TWO_PI_F * one_minus_cos);
 }
 
 // Solid-angle pdf (times pmf) of reaching emitter `light` at point p (normal n) from x.
-inline float light_pdf_at(const SceneData* sd, int light, float3 x, float3 p, float3 n) {
-    float4 h = sd->lights[3 * light + 0];
-    int type = (int)h.x;
-    float pmf = h.w;
-    float3 d = p - x;
-    float d2 = dot(d, d);
-    float cosl = fabs(dot(n, d)) * rsqrt(d2);
-    if (type == LIGHT_TRIANGLE) {
-        float area = sd->lights[3 * light + 1].w;
-        return cosl > 0.0f ? pmf * d2 / (area * cosl) : 0.0f;
+inline lf light_pdf_at(const SceneData* sd, li light, lv3 x, lv3 p, lv3 n) {
+    const LightHead h = light_head(sd, light);
+    lv3 d = v3_sub(p, x);
+    lf d2 = v3_dot(d, d);
+    lf cosl = lf_abs(v3_dot(n, d)) * lf_rsqrt(d2);
+    lf area_pdf = cosl > 0.0f ? h.pmf * d2 / (h.area * cosl) : LF(0.0f);
+    lf pdf = h.type == LIGHT_TRIANGLE ? area_pdf : LF(0.0f);
+    li sph = h.type == LIGHT_SPHERE;
+    if (lany(sph)) {
+        lv4 s = light_sphere(sd, light, sph ? h.index : LI(0));
+        lv3 dc = v3_sub(v4_xyz(s), x);
+        li outside = v3_dot(dc, dc) > s.w * s.w * 1.0001f;
+        lf sp = outside ? h.pmf * sphere_cone_pdf(x, s) : area_pdf;
+        pdf = sph ? sp : pdf;
     }
-    if (type == LIGHT_SPHERE) {
-        float4 sph = sd->spheres[(int)h.y];
-        float3 dc = sph.xyz - x;
-        if (dot(dc, dc) > sph.w * sph.w * 1.0001f) return pmf * sphere_cone_pdf(x, sph);
-        float area = sd->lights[3 * light + 1].w;
-        return cosl > 0.0f ? pmf * d2 / (area * cosl) : 0.0f;
-    }
-    return 0.0f;
+    return pdf;
 }
 
 inline float environment_pdf(const SceneData* sd) {
@@ -79,97 +154,152 @@ inline float3 environment_radiance(const SceneData* sd) {
     return sd->lights[3 * sd->env_light + 1].xyz;
 }
 
-inline int light_sample(const SceneData* sd, float3 x, float u_sel, float2 u, LightSample* ls) {
-    if (sd->n_lights == 0) return 0;
-    int li = light_select(sd, u_sel);
-    float4 h = sd->lights[3 * li + 0];
-    float4 c = sd->lights[3 * li + 1];
-    int type = (int)h.x;
-    int flags = (int)h.z;
-    float pmf = h.w;
-    if (pmf <= 0.0f) return 0;
-    ls->delta = 0;
-    if (type == LIGHT_POINT) {
-        float3 d = sd->lights[3 * li + 2].xyz - x;
-        float d2 = dot(d, d);
-        if (d2 <= 0.0f) return 0;
-        ls->dist = sqrt(d2);
-        ls->wi = d / ls->dist;
-        ls->Le = c.xyz / d2;
-        ls->pdf = pmf;
-        ls->delta = 1;
-        return 1;
+// One light sample seen from x; returns the mask of lanes with a sample.
+inline li light_sample(const SceneData* sd, lv3 x, lf u_sel, lv2 u, LightSample* ls) {
+    ls->wi = ls->Le = v3_splat(LF(0.0f));
+    ls->dist = LF(0.0f);
+    ls->pdf = LF(0.0f);
+    ls->delta = LI(0);
+    if (sd->n_lights == 0) return LI(0);
+    li light = light_select(sd, u_sel);
+    const LightHead hd = light_head(sd, light);
+    li type = hd.type;
+    li index = hd.index;
+    li flags = hd.flags;
+    lf pmf = hd.pmf;
+    li ok = pmf > 0.0f;
+
+    // Area emitters and point lights: a point p (normal n), then the direction to it.
+    lv3 p = v3_splat(LF(0.0f)), n = v3_splat(LF(1.0f));
+    lf pdf = LF(0.0f);
+    li is = type == LIGHT_TRIANGLE;
+    if (lany(is)) {
+        lv3 tp, tn;
+        light_triangle_point(sd, light, is ? index : LI(0), u, &tp, &tn);
+        lv3 d = v3_sub(tp, x);
+        lf d2 = v3_dot(d, d);
+        lf cosl = lf_abs(v3_dot(tn, d)) * lf_rsqrt(d2);
+        p = v3_sel(is, tp, p);
+        n = v3_sel(is, tn, n);
+        pdf = is ? pmf * d2 / (hd.area * cosl) : pdf;
+        ok &= !is | (cosl > 0.0f);
     }
-    if (type == LIGHT_ENVIRONMENT) {
-        ls->wi = square_to_uniform_sphere(u);
-        ls->dist = RAY_TMAX_F;
-        ls->Le = c.xyz;
-        ls->pdf = pmf * INV_4PI_F;
-        return 1;
-    }
-    float3 p, n;
-    float pdf;
-    if (type == LIGHT_TRIANGLE) {
-        int t = (int)h.y;
-        float3 p0 = sd->tri_verts[3 * t + 0].xyz;
-        float3 p1 = sd->tri_verts[3 * t + 1].xyz;
-        float3 p2 = sd->tri_verts[3 * t + 2].xyz;
-        float2 b = square_to_uniform_triangle(u);
-        p = (1.0f - b.x - b.y) * p0 + b.x * p1 + b.y * p2;
-        n = normalize(cross(p1 - p0, p2 - p0));
-        float3 d = p - x;
-        float d2 = dot(d, d);
-        float cosl = fabs(dot(n, d)) * rsqrt(d2);
-        if (cosl <= 0.0f) return 0;
-        pdf = pmf * d2 / (c.w * cosl);
-    } else {  // LIGHT_SPHERE
-        float4 sph = sd->spheres[(int)h.y];
-        float3 dc = sph.xyz - x;
-        float dc2 = dot(dc, dc);
-        float r = sph.w;
-        if (dc2 > r * r * 1.0001f) {
-            float sin2_max = r * r / dc2;
-            float sin_max = sqrt(sin2_max);
-            float cos_max = safe_sqrt(1.0f - sin2_max);
-            float one_minus_cos = 1.0f - cos_max;
-            float cos_t = (cos_max - 1.0f) * u.x + 1.0f;
-            float sin2_t = 1.0f - cos_t * cos_t;
-            if (sin2_max < SMALL_SIN2_F) {
-                sin2_t = sin2_max * u.x;
-                cos_t = sqrt(1.0f - sin2_t);
-                one_minus_cos = 0.5f * sin2_max;
-            }
+    is = type == LIGHT_SPHERE;
+    if (lany(is)) {
+        lv4 sph = light_sphere(sd, light, is ? index : LI(0));
+        lv3 centre = v4_xyz(sph);
+        lv3 dc = v3_sub(centre, x);
+        lf dc2 = v3_dot(dc, dc);
+        lf r = sph.w;
+        li outside = dc2 > r * r * 1.0001f;
+        lv3 sn = v3_splat(LF(0.0f));
+        lf spdf = LF(0.0f);
+        li sok = LMASK(1);
+        if (lany(outside & is)) {
+            lf sin2_max = r * r / dc2;
+            lf sin_max = lf_sqrt(sin2_max);
+            lf cos_max = lf_safe_sqrt(1.0f - sin2_max);
+            lf one_minus_cos = 1.0f - cos_max;
+            lf cos_t = (cos_max - 1.0f) * u.x + 1.0f;
+            lf sin2_t = 1.0f - cos_t * cos_t;
+            li small = sin2_max < SMALL_SIN2_F;
+            sin2_t = small ? sin2_max * u.x : sin2_t;
+            cos_t = small ? lf_sqrt(1.0f - sin2_t) : cos_t;
+            one_minus_cos = small ? 0.5f * sin2_max : one_minus_cos;
             // Angle alpha at the sphere centre between -axis and the sampled point.
-            float cos_a = sin2_t / sin_max + cos_t * safe_sqrt(1.0f - sin2_t / sin2_max);
-            float sin_a = safe_sqrt(1.0f - cos_a * cos_a);
-            float2 sc = sincos_2pi(u.y);
-            float3 axis = dc * rsqrt(dc2);
-            float3 t, bt;
+            lf cos_a = sin2_t / sin_max + cos_t * lf_safe_sqrt(1.0f - sin2_t / sin2_max);
+            lf sin_a = lf_safe_sqrt(1.0f - cos_a * cos_a);
+            lv2 sc = sincos_2pi(u.y);
+            lv3 axis = v3_scale(dc, lf_rsqrt(dc2));
+            lv3 t, bt;
             onb_from_normal(axis, &t, &bt);
-            float3 w = to_world((float3)(sin_a * sc.y, sin_a * sc.x, cos_a), t, bt, axis);
-            n = -w;
-            p = sph.xyz + r * n;
-            pdf = pmf / (TWO_PI_F * one_minus_cos);
-        } else {
-            n = square_to_uniform_sphere(u);
-            p = sph.xyz + r * n;
-            float3 d = p - x;
-            float d2 = dot(d, d);
-            float cosl = fabs(dot(n, d)) * rsqrt(d2);
-            if (cosl <= 0.0f) return 0;
-            pdf = pmf * d2 / (c.w * cosl);
+            lv3 w = to_world(v3(sin_a * sc.y, sin_a * sc.x, cos_a), t, bt, axis);
+            sn = v3_neg(w);
+            spdf = pmf / (TWO_PI_F * one_minus_cos);
         }
-        if (flags & PRIM_FLAG_FLIPPED) n = -n;
+        if (lany((!outside) & is)) {
+            lv3 un = square_to_uniform_sphere(u);
+            lv3 up = v3_madd(centre, un, r);
+            lv3 d = v3_sub(up, x);
+            lf d2 = v3_dot(d, d);
+            lf cosl = lf_abs(v3_dot(un, d)) * lf_rsqrt(d2);
+            sn = v3_sel(outside, sn, un);
+            spdf = outside ? spdf : pmf * d2 / (hd.area * cosl);
+            sok = outside | (cosl > 0.0f);
+        }
+        lv3 sp = v3_madd(centre, sn, r);
+        sn = v3_sel((flags & PRIM_FLAG_FLIPPED) != 0, v3_neg(sn), sn);
+        p = v3_sel(is, sp, p);
+        n = v3_sel(is, sn, n);
+        pdf = is ? spdf : pdf;
+        ok &= !is | sok;
     }
-    float3 d = p - x;
-    ls->dist = length(d);
-    if (ls->dist <= 0.0f) return 0;
-    ls->wi = d / ls->dist;
-    // One-sided emitters radiate along their normal only.
-    if (dot(n, -ls->wi) <= 0.0f && !(flags & PRIM_FLAG_EMIT_TWO_SIDED)) return 0;
-    ls->Le = c.xyz;
+    li point = type == LIGHT_POINT;
+    if (lany(point))
+        p = v3_sel(point, LIGHT_TABLES(sd) ? lane_table3(LT_ROW(sd, LT_LIGHT_P), light) : gather_f3(sd->lights, 3 * light + 2), p);
+
+    lv3 d = v3_sub(p, x);
+    lf d2 = v3_dot(d, d);
+    lf dist = lf_sqrt(d2);
+    ok &= dist > 0.0f;
+    lf inv = 1.0f / dist;
+    ls->wi = v3_scale(d, inv);
+    ls->dist = dist;
+    ls->Le = hd.Le;
     ls->pdf = pdf;
-    return 1;
+    // One-sided emitters radiate along their normal only.
+    li area = (type == LIGHT_TRIANGLE) | (type == LIGHT_SPHERE);
+    ok &= !area | (v3_dot(n, ls->wi) < 0.0f) | ((flags & PRIM_FLAG_EMIT_TWO_SIDED) != 0);
+    if (lany(point)) {
+        ls->Le = v3_sel(point, v3_scale(hd.Le, 1.0f / d2), ls->Le);
+        ls->pdf = point ? pmf : ls->pdf;
+        ls->delta = point;
+    }
+    li env = type == LIGHT_ENVIRONMENT;
+    if (lany(env)) {
+        ls->wi = v3_sel(env, square_to_uniform_sphere(u), ls->wi);
+        ls->dist = env ? LF(RAY_TMAX_F) : ls->dist;
+        ls->pdf = env ? pmf * INV_4PI_F : ls->pdf;
+        ok = env ? pmf > 0.0f : ok;
+    }
+    return ok;
 }
+
+// The shadow ray of a light sample taken at surface point p with geometric
+// normal ng: the origin offset off the surface toward the light; toward a point
+// (dist finite) the ray aims at it, d = target - origin, and stops short of it
+// by more than the origin offset (tmax = 1 - 1e-4), else it is the direction.
+inline void light_shadow_ray(lv3 p, lv3 ng, const LightSample* ls, lv3* o, lv3* d, lf* tmax) {
+    *o = offset_origin(p, ng, ls->wi);
+    li far = ls->dist >= RAY_TMAX_F;
+    *d = v3_sel(far, ls->wi, v3_sub(v3_madd(p, ls->wi, far ? LF(0.0f) : ls->dist), *o));
+    *tmax = far ? LF(RAY_TMAX_F) : LF(1.0f - 1.0e-4f);
+}
+
+// Next-event estimation up to the shadow test: a light sample from surface point
+// p (frame tt, tb, ns; geometric normal ng on wo's side), the BSDF value f
+// (cosine included) toward it and its shadow ray. Returns the lanes whose
+// sample can contribute (above both the shading and the geometric surface, f > 0).
+inline li nee_sample(const SceneData* sd, const Material* m, lv3 p, lv3 ng, lv3 tt, lv3 tb, lv3 ns, lv3 wo_l,
+                     lf u_sel, lv2 u, LightSample* ls, lv3* wi_l, lv3* f, lv3* so, lv3* sdir, lf* stmax) {
+    li ok = light_sample(sd, p, u_sel, u, ls) & (ls->pdf > 0.0f);
+    *wi_l = to_local(ls->wi, tt, tb, ns);
+    // Reject directions on the wrong side of the true surface (shading-normal leaks).
+    ok &= (wi_l->z > 0.0f) & (v3_dot(ls->wi, ng) > 0.0f);
+    *f = v3_splat(LF(0.0f));
+    if (lany(ok)) *f = bsdf_eval(m, wo_l, *wi_l);
+    ok &= v3_any_positive(*f);
+    light_shadow_ray(p, ng, ls, so, sdir, stmax);
+    return ok;
+}
+
+#if LANES == 1
+// The shadow ray of light sample ls from p as a Ray of the intersection core.
+inline Ray shadow_ray(float3 p, float3 ng, const LightSample* ls) {
+    Ray r;
+    light_shadow_ray(p, ng, ls, &r.o, &r.d, &r.tmax);
+    return r;
+}
+#endif
 
 #endif

@@ -1,6 +1,6 @@
 // Emitting photons from the light list (the photon pass's starting points).
 //
-// A light is chosen by power (the same light_cdf as next-event estimation), then
+// A light is chosen by power (the same alias table as next-event estimation), then
 //   triangle emitter  uniform point, cosine-weighted direction about its normal
 //                     (either side with probability 1/2 when two-sided)
 //   sphere emitter    uniform point on the sphere, cosine-weighted about the normal
@@ -21,19 +21,20 @@ typedef struct {
     float3 power;
 } EmittedPhoton;
 
+// Scalar (LANES == 1) only: the photon pass traces one photon per work-item.
 // scene_center, scene_radius: the bounding sphere (for environment photons).
 inline int light_emit(const SceneData* sd, float u_sel, float2 u_pos, float2 u_dir,
                       float3 scene_center, float scene_radius, EmittedPhoton* ph) {
     if (sd->n_lights == 0) return 0;
-    int li = light_select(sd, u_sel);
-    float4 h = sd->lights[3 * li + 0];
-    float4 c = sd->lights[3 * li + 1];
+    int light = light_select(sd, u_sel);
+    float4 h = sd->lights[3 * light + 0];
+    float4 c = sd->lights[3 * light + 1];
     int type = (int)h.x;
     int flags = (int)h.z;
     float pmf = h.w;
     if (pmf <= 0.0f) return 0;
     if (type == LIGHT_POINT) {
-        ph->o = sd->lights[3 * li + 2].xyz;
+        ph->o = sd->lights[3 * light + 2].xyz;
         ph->d = square_to_uniform_sphere(u_dir);
         ph->power = c.xyz * (4.0f * PI_F / pmf);
         return 1;
@@ -50,13 +51,7 @@ inline int light_emit(const SceneData* sd, float u_sel, float2 u_pos, float2 u_d
     }
     float3 p, n;
     if (type == LIGHT_TRIANGLE) {
-        int tri = (int)h.y;
-        float3 p0 = sd->tri_verts[3 * tri + 0].xyz;
-        float3 p1 = sd->tri_verts[3 * tri + 1].xyz;
-        float3 p2 = sd->tri_verts[3 * tri + 2].xyz;
-        float2 b = square_to_uniform_triangle(u_pos);
-        p = (1.0f - b.x - b.y) * p0 + b.x * p1 + b.y * p2;
-        n = normalize(cross(p1 - p0, p2 - p0));
+        light_triangle_point(sd, light, (int)h.y, u_pos, &p, &n);
     } else {
         float4 sph = sd->spheres[(int)h.y];
         n = square_to_uniform_sphere(u_pos);

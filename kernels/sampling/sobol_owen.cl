@@ -8,17 +8,17 @@
 // 2-D request is then a well-stratified (0, 2)-sequence on its own, and
 // different requests are decorrelated. The sampler is fully determined by
 // (job seed, pixel, sample index, dim): nothing depends on the tile.
+// Lane-generic (core/lanes.cl): pixel, index and dim are per lane in a packet.
 #ifndef SAMPLING_SOBOL_OWEN_CL
 #define SAMPLING_SOBOL_OWEN_CL
 
 #include "sampling/hash.cl"
 
-// clang lowers this to a few GFNI instructions where the CPU has them (1.6x the
-// shift-and-mask version measured here), and to shifts and masks elsewhere.
-inline uint reverse_bits32(uint x) { return __builtin_bitreverse32(x); }
+// (reverse_bits32 is in core/lanes.cl: one GFNI-backed builtin on scalars,
+// vector swaps on lanes.)
 
 // Laine-Karras style permutation: bit k of the output depends only on bits <= k.
-inline uint laine_karras_permutation(uint x, uint seed) {
+inline lu laine_karras_permutation(lu x, lu seed) {
     x += seed;
     x ^= x * 0x6c50b47cu;
     x ^= x * 0xb82f1e52u;
@@ -29,7 +29,7 @@ inline uint laine_karras_permutation(uint x, uint seed) {
 
 // Owen scrambling of a 32-bit fixed-point coordinate (bits reversed so that the
 // permutation's "lower bits first" becomes "high bits first").
-inline uint nested_uniform_scramble(uint x, uint seed) {
+inline lu nested_uniform_scramble(lu x, lu seed) {
     return reverse_bits32(laine_karras_permutation(reverse_bits32(x), seed));
 }
 
@@ -38,7 +38,7 @@ inline uint nested_uniform_scramble(uint x, uint seed) {
 // which is the 5-fold Kronecker power of [[1,1],[0,1]]: applied to the bits of i it is a
 // superset-sum transform over GF(2), five butterfly steps instead of a 32-step loop:
 //   sobol_dim1(i) = reverse_bits(pascal_transform(i)).
-inline uint pascal_transform(uint x) {
+inline lu pascal_transform(lu x) {
     x ^= (x >> 1) & 0x55555555u;
     x ^= (x >> 2) & 0x33333333u;
     x ^= (x >> 4) & 0x0F0F0F0Fu;
@@ -47,50 +47,72 @@ inline uint pascal_transform(uint x) {
     return x;
 }
 
-inline uint sobol_dim0(uint i) { return reverse_bits32(i); }
-inline uint sobol_dim1(uint i) { return reverse_bits32(pascal_transform(i)); }
+inline lu sobol_dim0(lu i) { return reverse_bits32(i); }
+inline lu sobol_dim1(lu i) { return reverse_bits32(pascal_transform(i)); }
 
 typedef struct {
     uint seed;    // job seed
-    uint pixel;   // y * film width + x (film coordinates, never tile-relative)
-    uint index;   // sample index within the pixel
-    uint dim;     // next dimension to hand out
+    lu key;       // hash of (seed, pixel): the per-pixel part of every dimension's scramble seed
+    lu skey;      // hash of (key, index): the per-sample part of the independent numbers
+    lu pixel;     // y * film width + x (film coordinates, never tile-relative)
+    lu index;     // sample index within the pixel
+    lu rindex;    // its bits reversed (the scramble's input, once per sample)
+    lu dim;       // next dimension to hand out
     uint kind;    // 0: Owen-scrambled Sobol', 1: independent (hash only)
 } Sampler;
 
-inline Sampler sampler_start(uint seed, uint pixel, uint index, uint kind) {
-    Sampler s; s.seed = seed; s.pixel = pixel; s.index = index; s.dim = 0u; s.kind = kind;
+inline Sampler sampler_start(uint seed, lu pixel, lu index, uint kind) {
+    Sampler s; s.seed = seed; s.pixel = pixel; s.index = index; s.rindex = reverse_bits32(index); s.dim = LU(0u);
+    s.kind = kind;
+    s.key = mix32(pixel ^ mix32u(seed + 0x51ed270bu));
+    s.skey = mix32(s.key ^ mix32(index + 0x2c1b3c6du));
     return s;
 }
 
-inline float sampler_independent(const Sampler* s, uint dim) {
-    return uint_to_unit_float(hash4(s->seed, s->pixel, s->index, dim));
+// The scramble seed of dimension dim of this pixel: one cheap mix per request, the
+// (seed, pixel) hash being done once per sample.
+inline lu sampler_dim_seed(const Sampler* s, lu dim, uint salt) { return mix32(s->key + dim * 0x9e3779b9u + salt); }
+
+// Independent numbers of the sample: salt k of dimension dim.
+inline lu sampler_hash(const Sampler* s, lu dim, uint k) { return mix32(s->skey + dim * 0x9e3779b9u + k * 0x632be5abu); }
+
+inline lf sampler_independent(const Sampler* s, lu dim) {
+    return uint_to_unit_float(sampler_hash(s, dim, 0x3c6ef372u));
 }
 
 // nested_uniform_scramble(sobol_dim0(i)) = reverse(LK(i)) and likewise for dim 1:
-// the two reversals cancel, so they are left out.
-inline float2 sobol_owen_2d(uint index, uint seed) {
-    uint i = nested_uniform_scramble(index, seed);
-    uint x = reverse_bits32(laine_karras_permutation(i, seed ^ 0x9e3779b9u));
-    uint y = reverse_bits32(laine_karras_permutation(pascal_transform(i), seed ^ 0x85ebca6bu));
-    return (float2)(uint_to_unit_float(x), uint_to_unit_float(y));
+// the two reversals cancel, so they are left out. rindex: the sample index, bits reversed.
+inline lv2 sobol_owen_2d(lu rindex, lu seed) {
+    lu i = reverse_bits32(laine_karras_permutation(rindex, seed));   // nested_uniform_scramble(index, seed)
+    lu x = reverse_bits32(laine_karras_permutation(i, seed ^ 0x9e3779b9u));
+    lu y = reverse_bits32(laine_karras_permutation(pascal_transform(i), seed ^ 0x85ebca6bu));
+    return v2(uint_to_unit_float(x), uint_to_unit_float(y));
 }
 
-inline float sampler_next_1d(Sampler* s) {
-    uint dim = s->dim++;
+inline lf sampler_next_1d(Sampler* s) {
+    lu dim = s->dim;
+    s->dim += 1u;
     if (s->kind != 0u) return sampler_independent(s, dim);
-    uint seed = hash4(s->seed, s->pixel, dim, 0x51ed270bu);
-    uint i = nested_uniform_scramble(s->index, seed);
+    lu seed = sampler_dim_seed(s, dim, 0x51ed270bu);
+    lu i = reverse_bits32(laine_karras_permutation(s->rindex, seed));
     return uint_to_unit_float(reverse_bits32(laine_karras_permutation(i, seed ^ 0x9e3779b9u)));
 }
 
-// Four independent numbers from one hash, for a vertex's 1-D decisions (light
-// choice, lobe choice, Russian roulette), where stratification buys little and
-// three Sobol' requests cost three hashes and six scrambles.
-inline float4 sampler_next_4x1d(Sampler* s) {
-    uint dim = s->dim++;
-    uint4 h = pcg4d((uint4)(s->seed, s->pixel, s->index, dim ^ 0xa511e9b3u));
-    return (float4)(uint_to_unit_float(h.x), uint_to_unit_float(h.y), uint_to_unit_float(h.z), uint_to_unit_float(h.w));
+inline lv2 sampler_next_2d(Sampler* s) {
+    lu dim = s->dim;
+    s->dim += 2u;
+    if (s->kind != 0u) return v2(sampler_independent(s, dim), sampler_independent(s, dim + 1u));
+    return sobol_owen_2d(s->rindex, sampler_dim_seed(s, dim, 0x2c1b3c6du));
+}
+
+// Four independent numbers, for a vertex's 1-D decisions (light choice, lobe
+// choice, Russian roulette), where stratification buys little and three Sobol'
+// requests cost three scramble seeds and six scrambles.
+inline lv4 sampler_next_4x1d(Sampler* s) {
+    lu dim = s->dim;
+    s->dim += 1u;
+    return v4(uint_to_unit_float(sampler_hash(s, dim, 1u)), uint_to_unit_float(sampler_hash(s, dim, 2u)),
+              uint_to_unit_float(sampler_hash(s, dim, 3u)), uint_to_unit_float(sampler_hash(s, dim, 4u)));
 }
 
 // The random numbers of one path vertex: a light sample and a BSDF sample (2-D each)
@@ -99,43 +121,46 @@ inline float4 sampler_next_4x1d(Sampler* s) {
 // vertices, whose contribution is small and already decorrelated by the bounces
 // before them, take all seven from two hashes (measured: the same error at equal
 // samples on the Cornell box, and faster).
+// The hashes: the Owen scramble seed of a dimension mixes the pixel's key (one
+// hash of (seed, pixel) per sample start) with the dimension; the independent
+// numbers mix the sample's key (of (key, index)) with the dimension and a salt.
 #define SOBOL_VERTICES 2
 
 typedef struct {
-    float2 light;
-    float2 bsdf;
-    float choose_light;
-    float choose_lobe;
-    float roulette;
+    lv2 light;
+    lv2 bsdf;
+    lf choose_light;
+    lf choose_lobe;
+    lf roulette;
 } VertexSamples;
 
-inline float2 sampler_next_2d(Sampler* s);
-
-inline VertexSamples sampler_vertex(Sampler* s, int depth) {
+// depth: per lane. Dimensions 2 + 5 depth .. 6 + 5 depth belong to vertex `depth`.
+inline VertexSamples sampler_vertex(Sampler* s, li depth) {
     VertexSamples v;
-    s->dim = 2u + 5u * (uint)depth;
-    if (depth < SOBOL_VERTICES && s->kind == 0u) {
-        float4 u = sampler_next_4x1d(s);
+    v.light = v.bsdf = v2(LF(0.0f), LF(0.0f));
+    v.choose_light = v.choose_lobe = v.roulette = LF(0.0f);
+    lu dim0 = 2u + 5u * li_as_lu(depth);
+    li sobol = (depth < SOBOL_VERTICES) & LMASK(s->kind == 0u);
+    if (lany(sobol)) {
+        s->dim = dim0;
+        lv4 u = sampler_next_4x1d(s);
         v.choose_light = u.x; v.choose_lobe = u.y; v.roulette = u.z;
         v.light = sampler_next_2d(s);
         v.bsdf = sampler_next_2d(s);
-    } else {
-        uint4 a = pcg4d((uint4)(s->seed, s->pixel, s->index, s->dim ^ 0x7f4a7c15u));
-        uint4 b = pcg4d((uint4)(s->seed, s->pixel, s->index, s->dim ^ 0x94d049bbu));
-        v.light = (float2)(uint_to_unit_float(a.x), uint_to_unit_float(a.y));
-        v.bsdf = (float2)(uint_to_unit_float(a.z), uint_to_unit_float(a.w));
-        v.choose_light = uint_to_unit_float(b.x);
-        v.choose_lobe = uint_to_unit_float(b.y);
-        v.roulette = uint_to_unit_float(b.z);
     }
+    if (!lall(sobol)) {
+        lv2 light = v2(uint_to_unit_float(sampler_hash(s, dim0, 5u)), uint_to_unit_float(sampler_hash(s, dim0, 6u)));
+        lv2 bsdf = v2(uint_to_unit_float(sampler_hash(s, dim0, 7u)), uint_to_unit_float(sampler_hash(s, dim0, 8u)));
+        lf cl = uint_to_unit_float(sampler_hash(s, dim0, 9u)), co = uint_to_unit_float(sampler_hash(s, dim0, 10u));
+        lf rr = uint_to_unit_float(sampler_hash(s, dim0, 11u));
+        v.light = v2_sel(sobol, v.light, light);
+        v.bsdf = v2_sel(sobol, v.bsdf, bsdf);
+        v.choose_light = sobol ? v.choose_light : cl;
+        v.choose_lobe = sobol ? v.choose_lobe : co;
+        v.roulette = sobol ? v.roulette : rr;
+    }
+    s->dim = dim0 + 5u;
     return v;
-}
-
-inline float2 sampler_next_2d(Sampler* s) {
-    uint dim = s->dim;
-    s->dim += 2u;
-    if (s->kind != 0u) return (float2)(sampler_independent(s, dim), sampler_independent(s, dim + 1u));
-    return sobol_owen_2d(s->index, hash4(s->seed, s->pixel, dim, 0x2c1b3c6du));
 }
 
 #endif

@@ -1,7 +1,16 @@
 """Host driver of the path tracer (kernels/integrators/path.cl).
 
 The program is built once per process; `launch` enqueues one sample pass of
-a tile: ``tile.pixels × n_samples`` work-items, padded to the fixed local size.
+a tile. Each work-item traces ``LANES`` paths at once (one per SIMD lane) and
+owns ``LANES × ROUNDS`` consecutive samples of the pass, which its lanes take in
+turn as their paths end; a pass of ``tile.pixels × n_samples`` samples has
+``ceil(samples / (LANES × ROUNDS))`` work-items, padded to the kernel's own local
+size (LOCAL_SIZE: small, so that a pass still has several work-groups per thread).
+
+Ray queries go through the packet traversal (kernels/integrators/packet_trace.cl)
+on scenes of at most ``PACKET_MAX_PRIMS`` primitives (packets won up to ~250
+triangles by 1.2-1.3x, lost from ~1000 on), and through the geometry
+core's per-ray traversal, one lane at a time, on larger ones.
 """
 
 from __future__ import annotations
@@ -17,18 +26,31 @@ from ..film import SampleBuffers
 
 SAMPLER_KIND = {"sobol": 0, "independent": 1}
 BUILD_OPTIONS = ("-cl-mad-enable",)
+LANES = 16
+LOCAL_SIZE = 8
+ROUNDS = 16
+PACKET_MAX_PRIMS = 512   # measured crossover: ~700-900 triangles of a terrain scene
 
 
 class PathTracer:
-    def __init__(self, device: Device, scene: Scene, geometry_args: list, scene_args: list, camera: dict):
+    def __init__(self, device: Device, scene: Scene, geometry_args: list, scene_args: list, camera: dict,
+                 n_prims: int | None = None, prelude: str = "", packet_mode: bool | None = None,
+                 lanes: int = 0):
+        """prelude, packet_mode and lanes are for tests and experiments: source text put
+        before the kernel's, forcing the packet traversal on or off, another lane count."""
         import pyopencl as cl
 
         self.device = device
         self.scene = scene
-        program = device.program(kernels.source("integrators/path.cl"), BUILD_OPTIONS)
+        self.lanes = lanes or LANES
+        program = device.program(kernels.source("integrators/path.cl", f"#define LANES {self.lanes}\n{prelude}"),
+                                 BUILD_OPTIONS)
         self.kernel = cl.Kernel(program, "path_trace")
         integ = scene.integrator
         film = scene.film
+        if n_prims is None:
+            n_prims = int(geometry_args[3]) + int(geometry_args[4])
+        self.packet_mode = int(n_prims <= PACKET_MAX_PRIMS if packet_mode is None else packet_mode)
         self.fixed_args = [
             *geometry_args,
             *scene_args,
@@ -40,13 +62,34 @@ class PathTracer:
             np.uint32(SAMPLER_KIND[getattr(integ, "sampler", "sobol")]),
             np.int32(integ.max_depth),
             np.int32(integ.rr_depth),
+            np.int32(ROUNDS),
+            np.int32(self.packet_mode),
         ]
-        self.launcher = KernelLauncher(self.kernel, self.fixed_args, 6, self.settings_args)
+        self.launcher = _SizedLauncher(self.kernel, self.fixed_args, 6, self.settings_args)
 
     def launch(self, tile: Tile, sample0: int, n_samples: int, out: SampleBuffers) -> None:
         n = tile.pixels * n_samples
         if n > out.capacity:
             raise ValueError("sample pass larger than the sample buffers")
+        per_item = self.lanes * ROUNDS
+        items = -(-n // per_item)
+        gsize = max(LOCAL_SIZE, -(-items // LOCAL_SIZE) * LOCAL_SIZE)
         self.launcher.launch(
-            self.device, n, (tile.x0, tile.y0, tile.width, tile.height, sample0, n_samples), out.args
+            self.device, n, (tile.x0, tile.y0, tile.width, tile.height, sample0, n_samples), out.args,
+            gsize, LOCAL_SIZE,
         )
+
+
+class _SizedLauncher(KernelLauncher):
+    """KernelLauncher with this kernel's own global and local sizes."""
+
+    def launch(self, device: Device, n_items: int, varying, outs: list, global_size: int = 0, local_size: int = 0) -> None:
+        import pyopencl as cl
+
+        for i, v in enumerate(varying):
+            self.kernel.set_arg(self.first_varying + i, np.int32(v))
+        if self._outs is None or any(a is not b for a, b in zip(self._outs, outs)):
+            for i, a in enumerate(outs):
+                self.kernel.set_arg(self.first_out + i, a)
+            self._outs = list(outs)
+        cl.enqueue_nd_range_kernel(device.queue, self.kernel, (global_size,), (local_size,))

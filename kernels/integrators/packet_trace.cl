@@ -1,0 +1,321 @@
+// Ray queries for a packet of LANES rays (one per SIMD lane) against the
+// geometry core's BVH8 (layout: geometry/bvh_layout.cl), for the path tracer.
+//
+// Two ways, picked per scene by the host (worker/integrators/path.py):
+//   packet traversal  the packet visits a node once for all its rays: each child
+//                     box is tested against all rays at once, a child is entered
+//                     when any ray enters it (nearest first by the packet's
+//                     smallest entry distance), and each triangle or sphere of a
+//                     leaf is tested against all rays at once. On small scenes
+//                     (the Cornell box: one node, five leaves) this does the work
+//                     of a near brute force with full SIMD lanes, however
+//                     incoherent the rays are.
+//   per-lane          each ray through the geometry core's own traversal
+//                     (bvh_closest / bvh_occluded): for large scenes, where
+//                     incoherent rays of a packet share few nodes.
+// The triangle and sphere tests are the core's (geometry/triangle_intersector_moeller.cl,
+// geometry/sphere_intersector.cl) with the roles of the lanes swapped: the same
+// arithmetic per (ray, primitive) pair, so the same watertightness tolerance
+// (TRI_TOL) and the same "a ray leaving a sphere's surface does not hit it" rule.
+// A packet whose traversal stack would overflow (pathological trees) finishes
+// per lane. Vector lanes only (LANES > 1).
+#ifndef INTEGRATORS_PACKET_TRACE_CL
+#define INTEGRATORS_PACKET_TRACE_CL
+
+#include "geometry/scene_intersect.cl"
+#include "core/lanes.cl"
+
+#ifndef PT_STACK   // overridable only to test the overflow path (tests/test_path_packets.py)
+#define PT_STACK 48
+#endif
+
+typedef struct {
+    lv3 o, d;
+    lv3 inv;      // 1 / d (components below 1e-20 in magnitude replaced by +-1e-20)
+    lf dtol;      // |d|_1 TRI_TOL
+    lf ddet;      // |d|_1 TRI_DET_EPS
+    lf a, inva;   // d.d and 1 / d.d (spheres)
+} PacketRays;
+
+inline lf pt_safe_inv(lf x) {
+    return 1.0f / (lf_abs(x) > 1.0e-20f ? x : (x < 0.0f ? LF(-1.0e-20f) : LF(1.0e-20f)));
+}
+
+inline PacketRays packet_rays(lv3 o, lv3 d) {
+    PacketRays r;
+    r.o = o;
+    r.d = d;
+    r.inv = v3(pt_safe_inv(d.x), pt_safe_inv(d.y), pt_safe_inv(d.z));
+    lf dsc = lf_abs(d.x) + lf_abs(d.y) + lf_abs(d.z);
+    r.dtol = dsc * TRI_TOL;
+    r.ddet = dsc * TRI_DET_EPS;
+    r.a = v3_dot(d, d);
+    r.inva = r.a > 0.0f ? 1.0f / r.a : LF(0.0f);
+    return r;
+}
+
+// Lanes that enter child c of node nb before tcur (tcur < 0: a lane that enters nothing).
+inline li pt_box(__global const float* restrict nb, int c, const PacketRays* R, lf tcur, lf* tn_out) {
+    const lf x0 = (nb[c] - R->o.x) * R->inv.x, x1 = (nb[8 + c] - R->o.x) * R->inv.x;
+    const lf y0 = (nb[16 + c] - R->o.y) * R->inv.y, y1 = (nb[24 + c] - R->o.y) * R->inv.y;
+    const lf z0 = (nb[32 + c] - R->o.z) * R->inv.z, z1 = (nb[40 + c] - R->o.z) * R->inv.z;
+    const lf tn = lf_max(lf_max(lf_min(x0, x1), lf_min(y0, y1)), lf_max(lf_min(z0, z1), LF(0.0f)));
+    const lf tf = lf_min(lf_min(lf_max(x0, x1), lf_max(y0, y1)), lf_min(lf_max(z0, z1), tcur));
+    *tn_out = tn;
+    return tn <= tf * BVH_BOX_EXPAND;
+}
+
+// The Moller-Trumbore test of triangle k of packet pk against every ray: leaves
+// ok (lanes that hit at some t > 0), tt and det (t = tt / det), uu, vv.
+// escs: the packet's |e1|_1 + |e2|_1 per triangle (pt_edge_scales).
+#define PT_TRI(pk, k, R, escs)                                                                    \
+    const float v0x = (pk)[0 * GEOM_PACKET_W + (k)], v0y = (pk)[1 * GEOM_PACKET_W + (k)];    \
+    const float v0z = (pk)[2 * GEOM_PACKET_W + (k)];                                        \
+    const float e1x = (pk)[3 * GEOM_PACKET_W + (k)], e1y = (pk)[4 * GEOM_PACKET_W + (k)];    \
+    const float e1z = (pk)[5 * GEOM_PACKET_W + (k)];                                        \
+    const float e2x = (pk)[6 * GEOM_PACKET_W + (k)], e2y = (pk)[7 * GEOM_PACKET_W + (k)];    \
+    const float e2z = (pk)[8 * GEOM_PACKET_W + (k)];                                        \
+    const lf px = (R)->d.y * e2z - (R)->d.z * e2y;                                          \
+    const lf py = (R)->d.z * e2x - (R)->d.x * e2z;                                          \
+    const lf pz = (R)->d.x * e2y - (R)->d.y * e2x;                                          \
+    lf det = e1x * px + e1y * py + e1z * pz;                                                \
+    const lf sx = (R)->o.x - v0x, sy = (R)->o.y - v0y, sz = (R)->o.z - v0z;                  \
+    lf uu = sx * px + sy * py + sz * pz;                                                    \
+    const lf qx = sy * e1z - sz * e1y;                                                      \
+    const lf qy = sz * e1x - sx * e1z;                                                      \
+    const lf qz = sx * e1y - sy * e1x;                                                      \
+    lf vv = (R)->d.x * qx + (R)->d.y * qy + (R)->d.z * qz;                                  \
+    lf tt = e2x * qx + e2y * qy + e2z * qz;                                                 \
+    const li sgn = lf_as_li(det) & LI(BVH_EMPTY_REF);                                       \
+    det = li_as_lf(lf_as_li(det) ^ sgn);                                                    \
+    uu = li_as_lf(lf_as_li(uu) ^ sgn);                                                      \
+    vv = li_as_lf(lf_as_li(vv) ^ sgn);                                                      \
+    tt = li_as_lf(lf_as_li(tt) ^ sgn);                                                      \
+    const float esc = (escs).a[(k)];                                                         \
+    const lf tol = ((R)->dtol * esc) * (lf_abs(sx) + lf_abs(sy) + lf_abs(sz) + esc);         \
+    li ok = (uu >= -tol) & (vv >= -tol) & (uu + vv <= det + tol) &                          \
+            (det > ((R)->ddet * esc) * esc) & (tt > 0.0f);
+
+// |e1|_1 + |e2|_1 of the triangles of a packet, the scale of their tolerances.
+inline PkLanes pt_edge_scales(__global const float* restrict pk) {
+    PkLanes e;
+    e.v = pk_abs(PK_LOAD(pk, 3)) + pk_abs(PK_LOAD(pk, 4)) + pk_abs(PK_LOAD(pk, 5)) + pk_abs(PK_LOAD(pk, 6)) +
+          pk_abs(PK_LOAD(pk, 7)) + pk_abs(PK_LOAD(pk, 8));
+    return e;
+}
+
+// The robust sphere test (geometry/sphere_intersector.cl) of sphere k of packet
+// pk against every ray: leaves ok and th (the hit distance of ok lanes, > 0).
+#define PT_SPH(pk, k, R)                                                                    \
+    const float cx = (pk)[0 * GEOM_PACKET_W + (k)], cy = (pk)[1 * GEOM_PACKET_W + (k)];      \
+    const float cz = (pk)[2 * GEOM_PACKET_W + (k)], rad = (pk)[3 * GEOM_PACKET_W + (k)];     \
+    const float tolbase = (pk)[4 * GEOM_PACKET_W + (k)];                                    \
+    const float rr = rad * rad;                                                             \
+    const lf fx = (R)->o.x - cx, fy = (R)->o.y - cy, fz = (R)->o.z - cz;                     \
+    const lf b = fx * (R)->d.x + fy * (R)->d.y + fz * (R)->d.z;                              \
+    const lf kk = b * (R)->inva;                                                            \
+    const lf lx = fx - kk * (R)->d.x, ly = fy - kk * (R)->d.y, lz = fz - kk * (R)->d.z;      \
+    const lf disc = (R)->a * (rr - (lx * lx + ly * ly + lz * lz));                          \
+    li ok = disc >= 0.0f;                                                                   \
+    const lf ff = fx * fx + fy * fy + fz * fz;                                              \
+    const lf c0 = ff - rr;                                                                  \
+    const lf stol = SPH_TOL * (ff + tolbase);                                               \
+    const lf sq = lf_safe_sqrt(disc);                                                       \
+    const li inward = b < 0.0f;                                                             \
+    const lf q = inward ? sq - b : -(b + sq);                                               \
+    const lf t0 = c0 / (q == 0.0f ? LF(1.0f) : q);                                          \
+    const lf t1 = q * (R)->inva;                                                            \
+    const lf th = c0 > stol ? lf_min(t0, t1) : (inward ? t1 : (c0 < -stol ? t0 : LF(-1.0f))); \
+    ok &= th > 0.0f;
+
+// Closest hits of the packet's rays with 0 < t < tcur (tcur < 0 in inactive
+// lanes). The best hit is kept as (tnum, tden, unum, vnum) with t = tnum / tden,
+// so that no division is needed per triangle; *tcur is kept at tnum / tden
+// after each leaf. any: stop a lane at its first hit (tcur becomes -1 there).
+// *hits_out: the lanes hit. Returns 0 if the stack would overflow
+// (the caller then finishes per lane).
+// (always inlined: `any` is a constant at each of its two calls)
+inline __attribute__((always_inline)) int packet_traverse(__global const float* restrict nodes, __global const float* restrict prims, int root,
+                           const PacketRays* R, lf* tcur, lf* tnum, lf* tden, lf* unum, lf* vnum, li* prim,
+                           const int any, li* hits_out) {
+    // working copies in registers (the pointers are written once, at the end)
+    lf tc = *tcur, tnm = *tnum, tdn = *tden, unm = *unum, vnm = *vnum;
+    li pr = *prim, hits = *hits_out;
+    int status = 1;
+    int stack[PT_STACK];   // entries: parent node * 8 + child slot (the child box is tested again when popped)
+    int sp = 0;
+    int ref = root;
+    for (;;) {
+        if (ref >= 0) {
+            __global const float* restrict nb = nodes + (size_t)ref * BVH_NODE_FLOATS;
+            __global const int* restrict chs = (__global const int*)(nb + BVH_CHILD_OFFSET);
+            float keys[BVH_WIDE];
+            int slots[BVH_WIDE];
+            int n = 0;
+            for (int c = 0; c < BVH_WIDE; ++c) {
+                if (chs[c] == BVH_EMPTY_REF) continue;
+                lf tn;
+                const li enter = pt_box(nb, c, R, tc, &tn);
+                if (!lany(enter)) continue;
+                const float key = __builtin_reduce_min(enter ? tn : LF(RAY_TMAX_F));
+                // insertion by key, nearest first (closest hit); slot order for any hit
+                int i = n++;
+                if (!any)
+                    for (; i > 0 && keys[i - 1] > key; --i) {
+                        keys[i] = keys[i - 1];
+                        slots[i] = slots[i - 1];
+                    }
+                keys[i] = key;
+                slots[i] = c;
+            }
+            if (n > 0) {
+                if (sp + n - 1 > PT_STACK) {
+                    status = 0;
+                    break;
+                }
+                for (int i = n - 1; i >= 1; --i) stack[sp++] = ref * BVH_WIDE + slots[i];
+                ref = chs[slots[0]];
+                continue;
+            }
+        } else {
+            const int code = ~ref;
+            const int npk = LEAF_PACKETS(code);
+            __global const float* restrict pk = prims + (size_t)LEAF_OFFSET(code) * GEOM_PACKET_W;
+            if (LEAF_KIND(code) == 0) {
+                li found = LI(0);
+                for (int p = 0; p < npk; ++p, pk += TRI_ROWS * GEOM_PACKET_W) {
+                    __global const int* ids = (__global const int*)(pk + TRI_ID_ROW * GEOM_PACKET_W);
+                    const PkLanes escs = pt_edge_scales(pk);
+                    for (int k = 0; k < GEOM_PACKET_W; ++k) {
+                        if (k > 0 && ids[k] == ids[k - 1]) break;   // padding repeats the last triangle
+                        PT_TRI(pk, k, R, escs)
+                        if (any) {
+                            ok &= tt < tc * det;
+                            hits |= ok;
+                            tc = ok ? LF(-1.0f) : tc;
+                        } else {
+                            // (no branch on ok: with incoherent rays it would be mispredicted often)
+                            ok &= tt * tdn < tnm * det;
+                            tnm = ok ? tt : tnm;
+                            tdn = ok ? det : tdn;
+                            unm = ok ? uu : unm;
+                            vnm = ok ? vv : vnm;
+                            pr = ok ? LI(ids[k]) : pr;
+                            found |= ok;
+                        }
+                    }
+                }
+                if (!any && lany(found)) {
+                    tc = found ? tnm / tdn : tc;
+                    hits |= found;
+                }
+            } else {
+                for (int p = 0; p < npk; ++p, pk += SPH_ROWS * GEOM_PACKET_W) {
+                    __global const int* ids = (__global const int*)(pk + SPH_ID_ROW * GEOM_PACKET_W);
+                    for (int k = 0; k < GEOM_PACKET_W; ++k) {
+                        if (k > 0 && ids[k] == ids[k - 1]) break;
+                        PT_SPH(pk, k, R)
+                        ok &= th < tc;
+                        hits |= ok;
+                        if (any) {
+                            tc = ok ? LF(-1.0f) : tc;
+                        } else {
+                            tc = ok ? th : tc;
+                            tnm = ok ? th : tnm;
+                            tdn = ok ? LF(1.0f) : tdn;
+                            unm = ok ? LF(0.0f) : unm;
+                            vnm = ok ? LF(0.0f) : vnm;
+                            pr = ok ? LI(-ids[k] - 1) : pr;
+                        }
+                    }
+                }
+            }
+            if (any && !lany(tc > 0.0f)) break;
+        }
+        // pop the next child that some ray still enters before its closest hit
+        bool more = false;
+        while (sp > 0) {
+            const int e = stack[--sp];
+            __global const float* restrict nb = nodes + (size_t)(e / BVH_WIDE) * BVH_NODE_FLOATS;
+            lf tn;
+            if (lany(pt_box(nb, e % BVH_WIDE, R, tc, &tn))) {
+                ref = ((__global const int*)(nb + BVH_CHILD_OFFSET))[e % BVH_WIDE];
+                more = true;
+                break;
+            }
+        }
+        if (!more) break;
+    }
+    *tcur = tc; *tnum = tnm; *tden = tdn; *unum = unm; *vnum = vnm; *prim = pr; *hits_out = hits;
+    return status;
+}
+
+// Closest hit of each active lane's ray o + t d, 0 < t < tmax; returns the lanes
+// hit and their (t, u, v, prim) as scene_intersect does. prim is 0 in lanes not hit.
+inline li packet_closest(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, li active,
+                         lf* t, lf* u, lf* v, li* prim) {
+    *t = LF(RAY_TMAX_F);
+    *u = *v = LF(0.0f);
+    *prim = LI(0);
+    li hit = LI(0);
+    if (g->root == BVH_EMPTY_REF || !lany(active)) return hit;
+    if (packet_mode) {
+        const PacketRays R = packet_rays(o, d);
+        lf tcur = (active & (R.a > 0.0f) & (tmax > 0.0f)) ? tmax : LF(-1.0f);
+        lf tnum = tcur, tden = LF(1.0f), unum = LF(0.0f), vnum = LF(0.0f);
+        if (packet_traverse(g->nodes, g->prims, g->root, &R, &tcur, &tnum, &tden, &unum, &vnum, prim, 0, &hit)) {
+            hit &= active;
+            const lf inv = 1.0f / tden;
+            *t = hit ? tnum * inv : *t;
+            *u = hit ? unum * inv : LF(0.0f);
+            *v = hit ? vnum * inv : LF(0.0f);
+            *prim = hit ? *prim : LI(0);
+            return hit;
+        }
+        *prim = LI(0);
+        hit = LI(0);
+    }
+    // per lane
+    lf_lanes ox, oy, oz, dx, dy, dz, tm, T, U, V;
+    li_lanes P, A, H;
+    ox.v = o.x; oy.v = o.y; oz.v = o.z; dx.v = d.x; dy.v = d.y; dz.v = d.z; tm.v = tmax;
+    A.v = active;
+    T.v = *t; U.v = *u; V.v = *v; P.v = *prim; H.v = hit;
+    for (int l = 0; l < LANES; ++l) {
+        if (!A.a[l]) continue;
+        Hit h;
+        if (bvh_closest(g->nodes, g->prims, g->root, (float3)(ox.a[l], oy.a[l], oz.a[l]),
+                        (float3)(dx.a[l], dy.a[l], dz.a[l]), tm.a[l], &h)) {
+            T.a[l] = h.t; U.a[l] = h.u; V.a[l] = h.v; P.a[l] = h.prim; H.a[l] = -1;
+        }
+    }
+    *t = T.v; *u = U.v; *v = V.v; *prim = P.v;
+    return H.v;
+}
+
+// Lanes whose ray o + t d hits anything with 0 < t < tmax (only active lanes).
+inline li packet_occluded(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, li active) {
+    li occ = LI(0);
+    if (g->root == BVH_EMPTY_REF || !lany(active)) return occ;
+    if (packet_mode) {
+        const PacketRays R = packet_rays(o, d);
+        lf tcur = (active & (R.a > 0.0f) & (tmax > 0.0f)) ? tmax : LF(-1.0f);
+        lf tnum = LF(0.0f), tden = LF(1.0f), unum = LF(0.0f), vnum = LF(0.0f);
+        li prim = LI(0);
+        if (packet_traverse(g->nodes, g->prims, g->root, &R, &tcur, &tnum, &tden, &unum, &vnum, &prim, 1, &occ))
+            return occ & active;
+        occ = LI(0);
+    }
+    lf_lanes ox, oy, oz, dx, dy, dz, tm;
+    li_lanes A, O;
+    ox.v = o.x; oy.v = o.y; oz.v = o.z; dx.v = d.x; dy.v = d.y; dz.v = d.z; tm.v = tmax;
+    A.v = active;
+    O.v = occ;
+    for (int l = 0; l < LANES; ++l)
+        if (A.a[l] && bvh_occluded(g->nodes, g->prims, g->root, (float3)(ox.a[l], oy.a[l], oz.a[l]),
+                                   (float3)(dx.a[l], dy.a[l], dz.a[l]), tm.a[l]))
+            O.a[l] = -1;
+    return O.v;
+}
+
+#endif
