@@ -51,6 +51,7 @@ services:
       CLFARM_LEASE_SECONDS: "30"
       CLFARM_WORKER_TOKEN: ${CLFARM_WORKER_TOKEN:-}
       POCL_CACHE_DIR: /var/cache/clfarm/pocl
+      OPENBLAS_NUM_THREADS: "1"
       CLFARM_ASSET_CACHE_DIR: /var/cache/clfarm/assets
     volumes:
       - worker-cache:/var/cache/clfarm

@@ -171,6 +171,8 @@ class LocalFarm:
         # workers do not run N x cores threads that preempt one another (unless set already).
         if "POCL_MAX_PTHREAD_COUNT" not in os.environ and "POCL_MAX_PTHREAD_COUNT" not in env:
             env["POCL_MAX_PTHREAD_COUNT"] = str(max(1, (os.cpu_count() or 1) // max(1, self.n_workers)))
+        # numpy's BLAS threads spin for a while after scene setup and steal ~2 % from PoCL's.
+        env.setdefault("OPENBLAS_NUM_THREADS", os.environ.get("OPENBLAS_NUM_THREADS", "1"))
         spec = _WorkerSpec(f"worker{n}", list(args), self.env(CLFARM_WORKER_ID=wid, **env), module)
         proc = self._spawn(spec.name, spec.args, spec.env, spec.module)
         self.workers.append(proc)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 
-from farm_fixtures import assert_same_image, render_in_process, shared_farm, tiny_scene  # noqa: F401
+from farm_fixtures import assert_same_image, render_in_process, shared_farm, slow_spp, tiny_scene  # noqa: F401
 
 
 def test_job_through_the_farm_equals_the_in_process_render(shared_farm, tmp_path):
@@ -22,14 +22,15 @@ def test_job_through_the_farm_equals_the_in_process_render(shared_farm, tmp_path
 
 
 def test_events_preview_and_one_scene_build_per_job_per_worker(shared_farm):
-    scene = tiny_scene(width=64, height=32, spp=256, seed=2)
+    # 8 tiles of ~0.3 s each on 2 workers: the job is still rendering when the first ones finish.
+    scene = tiny_scene(width=64, height=32, spp=slow_spp(0.3), seed=2)
     jid = shared_farm.client.submit(scene)["id"]
     kinds, progress, preview_seen = [], [], False
     for kind, data in shared_farm.client.events(jid):
         kinds.append(kind)
         if kind == "progress":
             progress.append(data["done"])
-            if data["done"] == 1 and not preview_seen:
+            if 1 <= data["done"] < 8 and not preview_seen:
                 # The live preview shows the finished tiles while the rest render.
                 png = shared_farm.client.http.get(f"/v1/jobs/{jid}/preview.png")
                 assert png.status_code == 200 and png.content.startswith(b"\x89PNG")
