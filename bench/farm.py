@@ -64,17 +64,15 @@ def in_process(scene: dict) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def wait_done(client, job_id: str, timeout: float = 3600) -> dict:
-    deadline = time.monotonic() + timeout
-    while True:
-        job = client.job(job_id)
-        if job["state"] in ("done", "failed", "cancelled"):
-            if job["state"] != "done":
-                raise RuntimeError(f"job {job_id} {job['state']}: {job.get('error')}")
-            return job
-        if time.monotonic() > deadline:
-            raise TimeoutError(job_id)
-        time.sleep(0.02)
+def wait_done(client, job_id: str) -> dict:
+    """Until the job ends, from its event stream (polling the job would load the API itself)."""
+    for kind, data in client.events(job_id):
+        if kind == "state" and data.get("state") in ("done", "failed", "cancelled"):
+            break
+    job = client.job(job_id)
+    if job["state"] != "done":
+        raise RuntimeError(f"job {job_id} {job['state']}: {job.get('error')}")
+    return job
 
 
 def through_farm(scene: dict, workers: int, tmp: Path) -> float:
@@ -150,7 +148,7 @@ def main(argv: list[str] | None = None) -> None:
             ref = in_process(scene)
             if tile == args.tile_sizes[0]:
                 print(f"device: {ref['device']}")
-            n_tiles = -(-args.size // tile) ** 2
+            n_tiles = (-(-args.size // tile)) ** 2
             print(f"cornell box {args.size}x{args.size}, {args.spp} spp, tiles {tile}x{tile} ({n_tiles} tiles):")
             print(f"  in-process render_frame      {ref['seconds']:8.2f} s")
             farm = {w: through_farm(scene, w, tmp / f"t{tile}") for w in (1, 2)}

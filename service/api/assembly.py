@@ -101,26 +101,31 @@ class Assembler:
         job = self.queue.get_job(job_id, tiles=False)
         if scene is None or job is None:
             return
-        acc = FilmAccumulator(scene.film)
         missing = []
-        for k, tile in enumerate(tile_grid(scene.film)):
-            path = self.storage.tile_path(job_id, tile.index)
-            if not path.is_file():
-                missing.append(tile.index)
-                continue
-            acc.add(TileResult.read_exr(path))
-            if k % 64 == 63:
-                self.queue.extend_assembly(job_id)
-        if missing:
-            log.warning("job %s: tile results %s are missing from storage; rendering them again", job_id, missing)
-            self.queue.reopen_tiles(job_id, missing)
-            return
-        image = acc.image()
+        with self._preview_lock:
+            # Tiles uploaded to this API are in the accumulator already; after a restart
+            # (or for tiles another API instance stored) they are read from storage.
+            acc = self._accumulator(job_id, scene)
+            for k, tile in enumerate(t for t in tile_grid(scene.film) if t.index not in acc.tiles_added):
+                path = self.storage.tile_path(job_id, tile.index)
+                if not path.is_file():
+                    missing.append(tile.index)
+                    continue
+                acc.add(TileResult.read_exr(path))
+                if k % 64 == 63:
+                    self.queue.extend_assembly(job_id)
+            if missing:
+                log.warning("job %s: tile results %s are missing from storage; rendering them again", job_id, missing)
+                self.queue.reopen_tiles(job_id, missing)
+                return
+            image = acc.image()
         started = job.running_at or job.created_at
         seconds = max(0.0, self.queue.now() - started)
         write_exr(self.storage.image_path(job_id), image, frame_metadata(scene, seconds, __version__), half=scene.film.half)
-        write_png(self.storage.preview_path(job_id), image)
         self.queue.finish_assembly(job_id, seconds)
+        # The stored preview comes after "done" (it is not the result): until it exists,
+        # GET preview.png assembles one from the tiles, which are kept.
+        write_png(self.storage.preview_path(job_id), image)
         with self._lock:
             self._previews.pop(job_id, None)
 
@@ -138,16 +143,29 @@ class Assembler:
         if scene is None:
             return None
         with self._preview_lock:
-            with self._lock:
-                acc = self._previews.pop(job_id, None) or FilmAccumulator(scene.film)
-                self._previews[job_id] = acc
-                while len(self._previews) > self._previews_max:
-                    self._previews.popitem(last=False)
+            acc = self._accumulator(job_id, scene)
             for n in self.queue.done_tiles(job_id, total):
                 path = self.storage.tile_path(job_id, n)
                 if n not in acc.tiles_added and path.is_file():
                     acc.add(TileResult.read_exr(path))
             return png_bytes(acc.image())
+
+    def _accumulator(self, job_id: str, scene: Scene) -> FilmAccumulator:
+        """The job's in-memory film (LRU over jobs); the caller holds the preview lock."""
+        with self._lock:
+            acc = self._previews.pop(job_id, None) or FilmAccumulator(scene.film)
+            self._previews[job_id] = acc
+            while len(self._previews) > self._previews_max:
+                self._previews.popitem(last=False)
+        return acc
+
+    def add_tile(self, job_id: str, result: TileResult) -> None:
+        """A tile just stored and completed: into the job's film now, so that assembly
+        at the end only divides and writes (and live previews need not re-read it)."""
+        scene = self.scene(job_id)
+        if scene is not None:
+            with self._preview_lock:
+                self._accumulator(job_id, scene).add(result)
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=False)

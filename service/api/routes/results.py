@@ -121,6 +121,7 @@ def _store_tile(farm: Farm, job_id: str, tile: int, fence: int, worker: str, dat
         raise ApiError(409, f"fence: {fence} is stale (tile {tile} was taken over)")
     if status == "gone":
         raise ApiError(410, f"job {job_id} is no longer rendering (cancelled, failed or deleted)")
+    farm.assembler.add_tile(job_id, result)
     if status == "finalize":
         farm.assembler.finalize_soon(job_id)
     return UploadOutcome(status=status, done=done, total=total)
