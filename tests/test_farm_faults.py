@@ -84,6 +84,26 @@ def test_api_restart_mid_job(farm_factory, slow_reference, tmp_path):
     assert_same_image(tmp_path / "out.exr", reference)
 
 
+def test_api_down_longer_than_the_lease_loses_nothing(farm_factory, tmp_path):
+    # The worker renders on while its upload waits for the API; every task it holds
+    # (the one uploading, the one rendered behind it) keeps its lease, so nothing is
+    # taken over, and every tile arrives once the API is back.
+    scene = tiny_scene(width=48, height=16, tile=16, spp=slow_spp(0.3), seed=6)
+    reference = render_in_process(scene)
+    farm = farm_factory(workers=1, lease=1.0)
+    farm.wait_workers(1)
+    jid = farm.client.submit(scene)["id"]
+    wait_rendering(farm, jid)
+    farm.stop_api()
+    time.sleep(3.0)  # three leases: tile 0's upload retries, tiles 1 and 2 render and wait
+    farm.start_api()
+    job = farm.wait_job(jid, timeout=60)
+    assert job["state"] == "done", job
+    assert [t["attempts"] for t in job["tiles"]] == [1, 1, 1], "no lease lapsed, no tile rendered twice"
+    farm.client.fetch_image(jid, tmp_path / "out.exr")
+    assert_same_image(tmp_path / "out.exr", reference)
+
+
 def test_cancel_reaches_a_rendering_worker_within_a_second_and_frees_it(farm_factory):
     farm = farm_factory(workers=1, lease=2.0)
     wid = farm.wait_workers(1)[0]["id"]

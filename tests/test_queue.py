@@ -61,6 +61,20 @@ def test_a_silent_workers_task_is_taken_over_and_its_late_result_fenced(queue):
     assert queue.stats()["queue_depth"] == 0
 
 
+def test_a_stale_release_by_the_worker_that_took_its_own_task_over_loses_nothing(queue):
+    # A worker whose upload was stuck (API down) let its lease lapse and its own next
+    # claim took the task over; the first attempt's release must not touch the entry
+    # that the second attempt now holds.
+    queue.submit("job001", priority=50, tiles=1, fields=FIELDS)
+    first, _ = queue.claim("w1")
+    time.sleep(0.4)
+    second, _ = queue.claim("w1")
+    assert second.entry_id == first.entry_id and second.fence == first.fence + 1
+    assert queue.release("w1", first) == "stale"
+    assert queue.renew("w1", second) == "ok", "the second attempt still holds its entry"
+    assert queue.complete("job001", 0, second.fence, "w1", 1.0)[0] == "finalize"
+
+
 def test_exactly_one_finalize_under_concurrent_completions(queue):
     n = 24
     queue.submit("race00", priority=50, tiles=n, fields=FIELDS)

@@ -106,6 +106,7 @@ class Worker:
         self.cache: SceneCache = SceneCache(s.scene_cache_size)
         self.stopping = threading.Event()
         self.current: _InFlight | None = None  # being rendered
+        self.waiting: _InFlight | None = None  # rendered, waiting for the previous upload to finish
         self.uploading: _InFlight | None = None  # rendered, being uploaded
         self._upload_thread: threading.Thread | None = None
         self.device = None
@@ -201,8 +202,11 @@ class Worker:
                 self.queue.heartbeat(self.id, self._info())
                 if current is not None and not current.timed_out.is_set():
                     self._renew(current)
-                if self.uploading is not None:
-                    self._renew(self.uploading)
+                # Every task this worker holds keeps its lease: one rendering, one waiting
+                # for the upload ahead of it (which may take long while the API is down), one uploading.
+                for held in (self.waiting, self.uploading):
+                    if held is not None:
+                        self._renew(held)
             except (redis.RedisError, OSError) as e:
                 log.debug("lease thread: Redis unreachable (%s)", e)
             time.sleep(self.interval)
@@ -320,7 +324,11 @@ class Worker:
         # Encode and upload in the background while the next task renders (one upload
         # at a time): the device does not idle for the HTTP round trip. The lease
         # thread keeps renewing the uploading task.
-        self.wait_upload()
+        self.waiting = cur
+        try:
+            self.wait_upload()
+        finally:
+            self.waiting = None
         self.uploading = cur
         self._upload_thread = threading.Thread(target=self._upload, args=(cur, send, seconds), name="upload", daemon=True)
         self._upload_thread.start()
