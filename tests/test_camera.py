@@ -19,7 +19,8 @@ import kernels
 from service.scene import Camera, validate_scene
 from worker.scene_compile import camera_vectors
 
-REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "cornell-box.json"
+# A copy of ../shared/reference/cornell-box.json (Mitsuba 3's description of its Cornell box).
+REFERENCE = Path(__file__).with_name("data") / "cornell-box-reference.json"
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "cornell-box.json"
 
 KERNEL = r"""

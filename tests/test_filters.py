@@ -27,7 +27,8 @@ __kernel void eval_filter(int type, float r, float p0, float p1, int n, __global
 }
 """
 
-REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "cornell-box.json"
+# A copy of ../shared/reference/cornell-box.json (Mitsuba 3's description of its Cornell box).
+REFERENCE = Path(__file__).with_name("data") / "cornell-box-reference.json"
 
 
 @pytest.fixture(scope="module")
