@@ -26,8 +26,8 @@ Kept
 - Packet ray queries (kernels/integrators/packet_trace.cl) for scenes of <= 512
   primitives: each BVH8 child box and each leaf triangle against all 16 rays at
   once, the core's exact Moller-Trumbore arithmetic and tolerance per pair. On the
-  Cornell box (one node, five leaves of 36 triangles) this is a brute force at full
-  width: closest hit 94 -> 39 ns/ray, shadow rays 61 -> 26 ns/ray. No branch on
+  Cornell box (then one node over five leaves of 36 triangles) this is a brute force
+  at full width: closest hit 94 -> 39 ns/ray, shadow rays 61 -> 26 ns/ray. No branch on
   "any lane hit this triangle" (+17 %: it was mispredicted for incoherent rays);
   edge scales per 8-triangle packet and the traversal inlined per query kind (+10 %).
 - AVX-512 gathers (vgatherdps) for per-lane loads instead of lane loops through
@@ -63,13 +63,15 @@ Measured and left out
   triangles on (terrain scenes: 984 tris 2.46 vs 2.67, 3794 tris 1.66 vs 2.23).
 - Not tried: a wavefront split into loop-free shading kernels (PoCL's loop
   vectoriser refuses their float3 code: LLVM 14/15 do not widen float3/float4).
-Figures (this machine, shared, one run each): ours 2.5-2.9 Ms/CPU-s on PoCL 3.1 and
-2.6 on 3.0-rc2 (bare kernel 2.9-3.3), Mitsuba scalar_rgb 0.66-0.68, llvm_ad_rgb
-1.70-1.76: 3.7-4.3x scalar_rgb and 1.44-1.66x llvm_ad_rgb per CPU-second; the spread
-is the machine's (other engineers' runs), not the renderer's.
-Next lever, not done: the Cornell box is 18 parallelograms, tested as 36 triangles
-(the packet traversal is ~40 % of the kernel); a ray-parallelogram test for the
-rectangle / quad / box shapes would halve that work.
+- Parallelograms (kernels/geometry/parallelogram_intersector.cl): rectangles, quads
+  and box faces whose corners close are one primitive instead of two triangles, the
+  hit reported as the triangle half it lies in (nothing downstream changes); the
+  Cornell box is 18 of them, in one leaf of 3 packets. Packet closest hit 38 -> 21
+  ns/ray, shadow 26 -> 17; the whole render 3.1 -> 4.0 Ms/CPU-s (+29 %).
+Figures before parallelograms (this machine, shared): ours 2.5-2.9 Ms/CPU-s, Mitsuba
+scalar_rgb 0.66-0.68, llvm_ad_rgb 1.70-1.76. With them, --spp 128: ours 4.0 Ms/CPU-s,
+6.4-7.3 Ms/s wall; 1.64-2.03x llvm_ad_rgb in wall samples/s and 2.09-2.27x per
+CPU-second; the spread is the machine's (other runs), not the renderer's.
 """
 
 from __future__ import annotations

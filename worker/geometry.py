@@ -1,8 +1,17 @@
 """Host side of the intersection core: build the BVH of a scene's geometry and upload it.
 
     geo = GeometryBuffers.build(triangles, spheres)   # (n, 3, 3) and (m, 4) float32
+    geo = GeometryBuffers.build(triangles, spheres, parallelograms=pairs)  # (k, 2) triangle indices
     dev = geo.upload(device)
     kernel(queue, gsize, lsize, *dev.kernel_args, ...other args)
+
+Parallelograms: a pair (a, b) of triangles a = (p0, p1, p2), b = (p0, p2, p3) (bit-equal
+shared vertices) of a planar quad with p2 = p1 + p3 - p0 (to PAR_CLOSURE_TOL) is
+intersected as one primitive (kernels/geometry/parallelogram_intersector.cl): about half
+the ray tests on rectangles, quads and boxes. Hits still report the triangle (a or b)
+and its barycentrics, so nothing downstream knows. `find_parallelograms` picks the
+valid pairs among candidates (worker/scene_compile.py proposes each rectangle, quad
+and box face).
 
 The kernel side is ``kernels/geometry/scene_intersect.cl``; ``kernel_args``
 matches its ``GEOMETRY_PARAMS``:
@@ -26,6 +35,56 @@ from .bvh.build import BVH, EMPTY_REF, build_bvh
 # Padding for empty buffers: OpenCL has no zero-sized buffers.
 _DUMMY = np.zeros(64, np.float32)
 
+# Largest closure error |p1 + p3 - p0 - p2|_1 of a parallelogram, relative to its edge
+# scale |e1|_1 + |e2|_1 (16 float32 ulps): the float32 corners of a float64
+# parallelogram within ~10 sizes of the origin. The intersector widens the tolerance of
+# the far edges by twice that error, which keeps them watertight however large it is;
+# the limit only keeps the shapes (and that widening) at the level of float rounding.
+PAR_CLOSURE_TOL = 2.0**-20
+
+
+def parallelogram_mask(triangles: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """Which pairs (a, b) of `triangles` (n, 3, 3) float32 form a parallelogram the
+    intersector takes: a = (p0, p1, p2), b = (p0, p2, p3) with a[0] == b[0] and
+    a[2] == b[1] bit for bit, |p1 + p3 - p0 - p2|_1 <= PAR_CLOSURE_TOL (|e1|_1 + |e2|_1),
+    and not degenerate (nonzero edge scale). Indices must be in range."""
+    pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+    t = np.asarray(triangles, np.float32).reshape(-1, 3, 3)
+    if len(pairs) == 0:
+        return np.zeros(0, bool)
+    if pairs.min() < 0 or pairs.max() >= len(t):
+        raise ValueError("parallelogram pairs index triangles out of range")
+    a, b = t[pairs[:, 0]], t[pairs[:, 1]]
+    shared = np.all(a[:, 0] == b[:, 0], axis=1) & np.all(a[:, 2] == b[:, 1], axis=1)
+    p0, p1, p2, p3 = (x.astype(np.float64) for x in (a[:, 0], a[:, 1], a[:, 2], b[:, 2]))
+    closure = np.abs((p1 + p3) - (p0 + p2)).sum(axis=1)
+    scale = np.abs(p1 - p0).sum(axis=1) + np.abs(p3 - p0).sum(axis=1)
+    return shared & (scale > 0) & (closure <= PAR_CLOSURE_TOL * scale) & (pairs[:, 0] != pairs[:, 1])
+
+
+def find_parallelograms(triangles: np.ndarray, candidates: np.ndarray | None = None) -> np.ndarray:
+    """(k, 2) int32: the candidate pairs (a, b) that pass `parallelogram_mask` and are the
+    first passing pair of both their triangles (so each triangle is in one pair at most).
+    candidates default to the consecutive pairs (2i, 2i + 1), then (2i + 1, 2i), as the
+    triangle pairs of quads come (either winding)."""
+    t = np.asarray(triangles, np.float32).reshape(-1, 3, 3)
+    if candidates is None:
+        i = np.arange(len(t) // 2) * 2
+        candidates = np.concatenate([np.stack([i, i + 1], 1), np.stack([i + 1, i], 1)])
+    cand = np.asarray(candidates, np.int64).reshape(-1, 2)
+    cand = cand[parallelogram_mask(t, cand)]
+    flat = cand.reshape(-1)
+    first = np.zeros(flat.size, bool)
+    first[np.unique(flat, return_index=True)[1]] = True
+    return cand[first[0::2] & first[1::2]].astype(np.int32).reshape(-1, 2)
+
+
+class GeometryArgs(list):
+    """The kernel arguments of GEOMETRY_PARAMS (a list), with ``n_primitives``: how many
+    primitives the BVH holds (parallelograms count once, as their ray tests do)."""
+
+    n_primitives: int = 0
+
 
 @dataclass
 class DeviceGeometry:
@@ -38,6 +97,11 @@ class DeviceGeometry:
     n_spheres: int
     nbytes: int
     kernel_args: list = field(default_factory=list)
+    n_parallelograms: int = 0
+
+    @property
+    def n_primitives(self) -> int:
+        return self.n_triangles - self.n_parallelograms + self.n_spheres
 
 
 @dataclass
@@ -47,17 +111,35 @@ class GeometryBuffers:
     n_spheres: int
     bounds: np.ndarray     # (2, 3) world AABB of everything (zeros when empty)
     build_seconds: float   # host BVH build, including input checks and conversion
+    parallelograms: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int32))  # (k, 2) triangle pairs
 
     @classmethod
-    def build(cls, triangles: np.ndarray, spheres: np.ndarray, **bvh_options) -> "GeometryBuffers":
+    def build(cls, triangles: np.ndarray, spheres: np.ndarray, parallelograms: np.ndarray | None = None,
+              **bvh_options) -> "GeometryBuffers":
         """triangles: (n, 3, 3) float32 world-space vertices (n may be 0);
-        spheres: (m, 4) float32 rows (cx, cy, cz, radius) (m may be 0)."""
+        spheres: (m, 4) float32 rows (cx, cy, cz, radius) (m may be 0);
+        parallelograms: (k, 2) triangle index pairs (a, b), each intersected as one
+        parallelogram; every pair must pass `parallelogram_mask` (ValueError otherwise;
+        `find_parallelograms` selects such pairs), each triangle in one pair at most."""
         t0 = time.perf_counter()
         tris = np.zeros((0, 3, 3), np.float32) if triangles is None or np.size(triangles) == 0 else np.asarray(triangles, np.float32)
         if tris.ndim == 2 and tris.shape[1] == 9:
             tris = tris.reshape(-1, 3, 3)
         sph = np.zeros((0, 4), np.float32) if spheres is None or np.size(spheres) == 0 else np.asarray(spheres, np.float32)
-        bvh = build_bvh(tris, sph, **bvh_options)  # checks shapes and finiteness
+        pairs = np.zeros((0, 2), np.int32)
+        if parallelograms is not None and np.size(parallelograms):
+            pairs = np.asarray(parallelograms)
+            if pairs.ndim != 2 or pairs.shape[1] != 2 or not np.issubdtype(pairs.dtype, np.integer):
+                raise ValueError(f"parallelograms must be integer pairs of shape (k, 2), got {pairs.dtype} {pairs.shape}")
+            if tris.ndim != 3 or tris.shape[1:] != (3, 3):
+                raise ValueError(f"triangles must have shape (n, 3, 3), got {tris.shape}")
+            if not parallelogram_mask(tris, pairs).all():
+                raise ValueError("parallelograms: a pair is not two triangles (p0, p1, p2), (p0, p2, p3) "
+                                 "of a parallelogram (see parallelogram_mask)")
+            pairs = np.ascontiguousarray(pairs, np.int32)
+            if len(np.unique(pairs)) != pairs.size:
+                raise ValueError("parallelograms: a triangle is in two pairs")
+        bvh = build_bvh(tris, sph, pairs=pairs if len(pairs) else None, **bvh_options)  # checks shapes and finiteness
         tris, sph = tris.reshape(-1, 3, 3), sph.reshape(-1, 4)
         lo = np.full(3, np.inf, np.float32)
         hi = np.full(3, -np.inf, np.float32)
@@ -70,7 +152,17 @@ class GeometryBuffers:
             lo = np.minimum(lo, (sph[:, :3] - r).min(axis=0))
             hi = np.maximum(hi, (sph[:, :3] + r).max(axis=0))
         bounds = np.stack([lo, hi]) if (len(tris) or len(sph)) else np.zeros((2, 3), np.float32)
-        return cls(bvh=bvh, n_triangles=len(tris), n_spheres=len(sph), bounds=bounds, build_seconds=time.perf_counter() - t0)
+        return cls(bvh=bvh, n_triangles=len(tris), n_spheres=len(sph), bounds=bounds,
+                   build_seconds=time.perf_counter() - t0, parallelograms=pairs)
+
+    @property
+    def n_parallelograms(self) -> int:
+        return len(self.parallelograms)
+
+    @property
+    def n_primitives(self) -> int:
+        """Primitives of the BVH: unpaired triangles, parallelograms and spheres."""
+        return self.n_triangles - self.n_parallelograms + self.n_spheres
 
     @property
     def packet_width(self) -> int:
@@ -92,10 +184,11 @@ class GeometryBuffers:
         prims = self.bvh.prims if self.bvh.prims.size else _DUMMY
         nb = cl.Buffer(device.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=nodes)
         pb = cl.Buffer(device.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=prims)
-        args = [nb, pb, np.int32(self.bvh.root), np.int32(self.n_triangles), np.int32(self.n_spheres)]
+        args = GeometryArgs([nb, pb, np.int32(self.bvh.root), np.int32(self.n_triangles), np.int32(self.n_spheres)])
+        args.n_primitives = self.n_primitives
         return DeviceGeometry(
             nodes=nb, prims=pb, root=self.bvh.root, n_triangles=self.n_triangles, n_spheres=self.n_spheres,
-            nbytes=nodes.nbytes + prims.nbytes, kernel_args=args,
+            nbytes=nodes.nbytes + prims.nbytes, kernel_args=args, n_parallelograms=self.n_parallelograms,
         )
 
     @property

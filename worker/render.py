@@ -54,7 +54,7 @@ class SceneRenderer:
         self.samples_per_pass = samples_per_pass or get_settings().samples_per_pass
         self.compiled = compile_scene(scene, assets)
         cs = self.compiled
-        self.geometry = GeometryBuffers.build(cs.triangles, cs.spheres)
+        self.geometry = GeometryBuffers.build(cs.triangles, cs.spheres, parallelograms=cs.parallelograms)
         self.device_geometry = self.geometry.upload(self.device)
         self.scene_buffers = SceneBuffers(self.device, cs)
         self.max_tile = scene.film.tile_size

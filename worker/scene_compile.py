@@ -2,7 +2,9 @@
 
 Everything becomes world space here, once per job: meshes are loaded and
 transformed (points by M, normals by the inverse transpose of M, winding
-swapped when M mirrors), rectangles / quads / boxes become triangles,
+swapped when M mirrors), rectangles / quads / boxes become triangle pairs
+(listed in `parallelograms` where a pair is a parallelogram the intersector can
+take as one primitive: worker/geometry.py),
 spheres get world centres and radii, materials become four float4 each, and
 every emitting triangle or sphere becomes a light whose selection
 probability is proportional to its power.
@@ -22,6 +24,7 @@ from service.scene.shapes import Box, Mesh, Quad, Rectangle, Sphere
 from service.scene.transforms import transform_normals, transform_points
 
 from .assets import AssetSource
+from .geometry import find_parallelograms
 
 LIGHT_TRIANGLE, LIGHT_SPHERE, LIGHT_POINT, LIGHT_ENVIRONMENT = 0, 1, 2, 3
 PRIM_FLAG_EMIT_TWO_SIDED, PRIM_FLAG_FLIPPED = 1, 2
@@ -59,6 +62,9 @@ class CompiledScene:
     env_light: int             # index in lights, or -1
     camera: dict = field(default_factory=dict)
     shape_of_triangle: np.ndarray | None = None  # (n,) int32: which scene shape made each triangle
+    # (k, 2) int32: triangle pairs (a, b) of rectangles, quads and box faces that are
+    # parallelograms (a = (p0, p1, p2), b = (p0, p2, p3)): GeometryBuffers.build's input
+    parallelograms: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int32))
 
     @property
     def n_lights(self) -> int:
@@ -242,6 +248,8 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None) -> CompiledSc
         return len(records) - 1
 
     tri_chunks, nrm_chunks, info_chunks, owner_chunks = [], [], [], []
+    pair_chunks: list[np.ndarray] = []   # candidate parallelograms: each quad's two triangles
+    n_tris = 0
     spheres, sphere_info = [], []
     emissions: list[tuple[float, float, float]] = []
     for si, shape in enumerate(scene.shapes):
@@ -274,6 +282,12 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None) -> CompiledSc
         if normals is not None:
             nrm4[..., :3] = normals
             nrm4[..., 3] = 1.0
+        if isinstance(shape, (Rectangle, Quad, Box)):
+            # _QUAD_TRIS: (p0, p1, p2), (p0, p2, p3); swapped winding: (p0, p2, p1), (p0, p3, p2),
+            # the same form with the triangles' roles exchanged
+            j = n_tris + 2 * np.arange(len(world) // 2)
+            pair_chunks.append(np.stack([j + 1, j] if flip else [j, j + 1], 1))
+        n_tris += len(world)
         tri_chunks.append(world.astype(np.float32))
         nrm_chunks.append(nrm4)
         info = np.empty((len(world), 4), np.int32)
@@ -285,6 +299,7 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None) -> CompiledSc
     tri_normals = np.concatenate(nrm_chunks) if nrm_chunks else np.zeros((0, 3, 4), np.float32)
     tri_info = np.concatenate(info_chunks) if info_chunks else np.zeros((0, 4), np.int32)
     owner = np.concatenate(owner_chunks) if owner_chunks else np.zeros((0,), np.int32)
+    pairs = find_parallelograms(triangles, np.concatenate(pair_chunks)) if pair_chunks else np.zeros((0, 2), np.int32)
     spheres_a = np.asarray(spheres, np.float32).reshape(-1, 4)
     sphere_info_a = np.asarray(sphere_info, np.int32).reshape(-1, 4)
     emissions_a = np.zeros((len(emissions), 4), np.float32)
@@ -322,6 +337,7 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None) -> CompiledSc
         env_light=env,
         camera=camera_vectors(scene),
         shape_of_triangle=owner,
+        parallelograms=pairs,
     )
 
 

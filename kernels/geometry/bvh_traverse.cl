@@ -1,6 +1,6 @@
 // Traversal of the 8-wide BVH (layout: geometry/bvh_layout.cl), one ray per
 // work-item, SIMD across the 8 children of a node (float8) and across the
-// triangles/spheres of a leaf packet (float8 by default).
+// triangles/parallelograms/spheres of a leaf packet (float8 by default).
 //
 // Closest hit: the children a ray enters are visited nearest first (keys =
 // entry distance bits with the child slot in the low 3 bits; two children are
@@ -25,6 +25,7 @@
 #include "core/ray.cl"
 #include "geometry/bvh_layout.cl"
 #include "geometry/triangle_intersector_moeller.cl"
+#include "geometry/parallelogram_intersector.cl"
 #include "geometry/sphere_intersector.cl"
 
 #define BVH_STACK 64
@@ -118,8 +119,7 @@ inline void bvh_prefetch(__global const float* restrict nodes, __global const fl
                          const int* chs, int bits) {
     for (; bits; bits &= bits - 1) {
         const int ref = chs[bvh_lowest_lane(bits)];
-        __global const float* p = ref >= 0 ? nodes + (size_t)ref * BVH_NODE_FLOATS
-                                           : prims + (size_t)LEAF_OFFSET(~ref) * GEOM_PACKET_W;
+        __global const float* p = ref >= 0 ? nodes + (size_t)ref * BVH_NODE_FLOATS : LEAF_PRIMS(prims, ~ref);
         BVH_PREFETCH_LINE(p);
         BVH_PREFETCH_LINE(p + 16);
         BVH_PREFETCH_LINE(p + 32);
@@ -205,18 +205,31 @@ inline bool bvh_trace(__global const float* restrict nodes, __global const float
         } else {
             const int code = ~ref;
             const int npk = LEAF_PACKETS(code);
-            __global const float* restrict pk = prims + (size_t)LEAF_OFFSET(code) * GEOM_PACKET_W;
+            const int kind = LEAF_KIND(code);
+            __global const float* restrict pk = LEAF_PRIMS(prims, code);
             if (any) {
-                if (LEAF_KIND(code) == 0) {
+                if (kind == LEAF_TRI) {
                     for (int i = 0; i < npk; ++i, pk += TRI_ROWS * GEOM_PACKET_W)
                         if (tri_packet_any(pk, R.o, R.d, R.dsc, tmax)) return true;
+                } else if (kind == LEAF_PAR) {
+                    for (int i = 0; i < npk; ++i, pk += PAR_ROWS * GEOM_PACKET_W)
+                        if (par_packet_any(pk, R.o, R.d, R.dsc, tmax)) return true;
                 } else {
                     for (int i = 0; i < npk; ++i, pk += SPH_ROWS * GEOM_PACKET_W)
                         if (sph_packet_any(pk, R.o, R.d, R.a, R.inva, tmax)) return true;
                 }
-            } else if (LEAF_KIND(code) == 0) {
+            } else if (kind == LEAF_TRI) {
                 for (int i = 0; i < npk; ++i, pk += TRI_ROWS * GEOM_PACKET_W)
                     found |= tri_packet_closest(pk, R.o, R.d, R.dsc, &tcur, &hu, &hv, &prim);
+            } else if (kind == LEAF_PAR) {
+                const ParLeafHit h = par_leaf_closest(pk, npk, R.o, R.d, R.dsc, tcur);
+                if (h.found) {
+                    found = true;
+                    tcur = h.t;
+                    hu = h.u;
+                    hv = h.v;
+                    prim = h.prim;
+                }
             } else {
                 for (int i = 0; i < npk; ++i, pk += SPH_ROWS * GEOM_PACKET_W)
                     if (sph_packet_closest(pk, R.o, R.d, R.a, R.inva, &tcur, &prim)) {
@@ -304,10 +317,14 @@ inline bool bvh_occluded(__global const float* restrict nodes, __global const fl
         } else {
             const int code = ~ref;
             const int npk = LEAF_PACKETS(code);
-            __global const float* restrict pk = prims + (size_t)LEAF_OFFSET(code) * GEOM_PACKET_W;
-            if (LEAF_KIND(code) == 0) {
+            const int kind = LEAF_KIND(code);
+            __global const float* restrict pk = LEAF_PRIMS(prims, code);
+            if (kind == LEAF_TRI) {
                 for (int i = 0; i < npk; ++i, pk += TRI_ROWS * GEOM_PACKET_W)
                     if (tri_packet_any(pk, R.o, R.d, R.dsc, tmax)) return true;
+            } else if (kind == LEAF_PAR) {
+                for (int i = 0; i < npk; ++i, pk += PAR_ROWS * GEOM_PACKET_W)
+                    if (par_packet_any(pk, R.o, R.d, R.dsc, tmax)) return true;
             } else {
                 for (int i = 0; i < npk; ++i, pk += SPH_ROWS * GEOM_PACKET_W)
                     if (sph_packet_any(pk, R.o, R.d, R.a, R.inva, tmax)) return true;

@@ -5,18 +5,21 @@
 //   packet traversal  the packet visits a node once for all its rays: each child
 //                     box is tested against all rays at once, a child is entered
 //                     when any ray enters it (nearest first by the packet's
-//                     smallest entry distance), and each triangle or sphere of a
-//                     leaf is tested against all rays at once. On small scenes
-//                     (the Cornell box: one node, five leaves) this does the work
-//                     of a near brute force with full SIMD lanes, however
+//                     smallest entry distance), and each triangle, parallelogram
+//                     or sphere of a leaf is tested against all rays at once. On
+//                     small scenes (the Cornell box: 18 parallelograms) this does
+//                     the work of a near brute force with full SIMD lanes, however
 //                     incoherent the rays are.
 //   per-lane          each ray through the geometry core's own traversal
 //                     (bvh_closest / bvh_occluded): for large scenes, where
 //                     incoherent rays of a packet share few nodes.
-// The triangle and sphere tests are the core's (geometry/triangle_intersector_moeller.cl,
+// The triangle, parallelogram and sphere tests are the core's
+// (geometry/triangle_intersector_moeller.cl, geometry/parallelogram_intersector.cl,
 // geometry/sphere_intersector.cl) with the roles of the lanes swapped: the same
 // arithmetic per (ray, primitive) pair, so the same watertightness tolerance
-// (TRI_TOL) and the same "a ray leaving a sphere's surface does not hit it" rule.
+// (TRI_TOL, and the parallelograms' closure slack), the same triangle reported for
+// a parallelogram hit and the same "a ray leaving a sphere's surface does not hit
+// it" rule.
 // A packet whose traversal stack would overflow (pathological trees) finishes
 // per lane. Vector lanes only (LANES > 1).
 #ifndef INTEGRATORS_PACKET_TRACE_CL
@@ -32,6 +35,7 @@
 typedef struct {
     lv3 o, d;
     lv3 inv;      // 1 / d (components below 1e-20 in magnitude replaced by +-1e-20)
+    lf dsc;       // |d|_1
     lf dtol;      // |d|_1 TRI_TOL
     lf ddet;      // |d|_1 TRI_DET_EPS
     lf a, inva;   // d.d and 1 / d.d (spheres)
@@ -47,6 +51,7 @@ inline PacketRays packet_rays(lv3 o, lv3 d) {
     r.d = d;
     r.inv = v3(pt_safe_inv(d.x), pt_safe_inv(d.y), pt_safe_inv(d.z));
     lf dsc = lf_abs(d.x) + lf_abs(d.y) + lf_abs(d.z);
+    r.dsc = dsc;
     r.dtol = dsc * TRI_TOL;
     r.ddet = dsc * TRI_DET_EPS;
     r.a = v3_dot(d, d);
@@ -65,10 +70,9 @@ inline li pt_box(__global const float* restrict nb, int c, const PacketRays* R, 
     return tn <= tf * BVH_BOX_EXPAND;
 }
 
-// The Moller-Trumbore test of triangle k of packet pk against every ray: leaves
-// ok (lanes that hit at some t > 0), tt and det (t = tt / det), uu, vv.
-// escs: the packet's |e1|_1 + |e2|_1 per triangle (pt_edge_scales).
-#define PT_TRI(pk, k, R, escs)                                                                    \
+// The Moller-Trumbore arithmetic of triangle or parallelogram k of packet pk
+// against every ray: tt, det (made positive; t = tt / det), uu, vv, and s = o - v0.
+#define PT_MT(pk, k, R)                                                                           \
     const float v0x = (pk)[0 * GEOM_PACKET_W + (k)], v0y = (pk)[1 * GEOM_PACKET_W + (k)];    \
     const float v0z = (pk)[2 * GEOM_PACKET_W + (k)];                                        \
     const float e1x = (pk)[3 * GEOM_PACKET_W + (k)], e1y = (pk)[4 * GEOM_PACKET_W + (k)];    \
@@ -90,10 +94,26 @@ inline li pt_box(__global const float* restrict nb, int c, const PacketRays* R, 
     det = li_as_lf(lf_as_li(det) ^ sgn);                                                    \
     uu = li_as_lf(lf_as_li(uu) ^ sgn);                                                      \
     vv = li_as_lf(lf_as_li(vv) ^ sgn);                                                      \
-    tt = li_as_lf(lf_as_li(tt) ^ sgn);                                                      \
+    tt = li_as_lf(lf_as_li(tt) ^ sgn);
+
+// The test of triangle k of packet pk against every ray: leaves ok (lanes that hit
+// at some t > 0), tt and det (t = tt / det), uu, vv.
+// escs: the packet's |e1|_1 + |e2|_1 per triangle (pt_edge_scales).
+#define PT_TRI(pk, k, R, escs)                                                                    \
+    PT_MT(pk, k, R)                                                                         \
     const float esc = (escs).a[(k)];                                                         \
     const lf tol = ((R)->dtol * esc) * (lf_abs(sx) + lf_abs(sy) + lf_abs(sz) + esc);         \
     li ok = (uu >= -tol) & (vv >= -tol) & (uu + vv <= det + tol) &                          \
+            (det > ((R)->ddet * esc) * esc) & (tt > 0.0f);
+
+// The same for parallelogram k: edge tests 0 <= u, v <= 1 with the tolerance of
+// geometry/parallelogram_intersector.cl. tolks: TRI_TOL esc + dk per parallelogram.
+#define PT_PAR(pk, k, R, escs, tolks)                                                             \
+    PT_MT(pk, k, R)                                                                         \
+    const float esc = (escs).a[(k)];                                                         \
+    const lf tol = ((R)->dsc * (tolks).a[(k)]) * (lf_abs(sx) + lf_abs(sy) + lf_abs(sz) + esc); \
+    const lf dtl = det + tol;                                                               \
+    li ok = (uu >= -tol) & (vv >= -tol) & (uu <= dtl) & (vv <= dtl) &                       \
             (det > ((R)->ddet * esc) * esc) & (tt > 0.0f);
 
 // |e1|_1 + |e2|_1 of the triangles of a packet, the scale of their tolerances.
@@ -180,8 +200,9 @@ inline __attribute__((always_inline)) int packet_traverse(__global const float* 
         } else {
             const int code = ~ref;
             const int npk = LEAF_PACKETS(code);
-            __global const float* restrict pk = prims + (size_t)LEAF_OFFSET(code) * GEOM_PACKET_W;
-            if (LEAF_KIND(code) == 0) {
+            const int kind = LEAF_KIND(code);
+            __global const float* restrict pk = LEAF_PRIMS(prims, code);
+            if (kind == LEAF_TRI) {
                 li found = LI(0);
                 for (int p = 0; p < npk; ++p, pk += TRI_ROWS * GEOM_PACKET_W) {
                     __global const int* ids = (__global const int*)(pk + TRI_ID_ROW * GEOM_PACKET_W);
@@ -201,6 +222,38 @@ inline __attribute__((always_inline)) int packet_traverse(__global const float* 
                             unm = ok ? uu : unm;
                             vnm = ok ? vv : vnm;
                             pr = ok ? LI(ids[k]) : pr;
+                            found |= ok;
+                        }
+                    }
+                }
+                if (!any && lany(found)) {
+                    tc = found ? tnm / tdn : tc;
+                    hits |= found;
+                }
+            } else if (kind == LEAF_PAR) {
+                li found = LI(0);
+                for (int p = 0; p < npk; ++p, pk += PAR_ROWS * GEOM_PACKET_W) {
+                    __global const int* ida = (__global const int*)(pk + PAR_IDA_ROW * GEOM_PACKET_W);
+                    __global const int* idb = (__global const int*)(pk + PAR_IDB_ROW * GEOM_PACKET_W);
+                    const PkLanes escs = pt_edge_scales(pk);
+                    PkLanes tolks;
+                    tolks.v = TRI_TOL * escs.v + PK_LOAD(pk, PAR_DK_ROW);
+                    for (int k = 0; k < GEOM_PACKET_W; ++k) {
+                        if (k > 0 && ida[k] == ida[k - 1]) break;   // padding repeats the last one
+                        PT_PAR(pk, k, R, escs, tolks)
+                        if (any) {
+                            ok &= tt < tc * det;
+                            hits |= ok;
+                            tc = ok ? LF(-1.0f) : tc;
+                        } else {
+                            // the triangle of the hit: a (u - v, v) if u >= v, else b (u, v - u)
+                            ok &= tt * tdn < tnm * det;
+                            const li isb = vv > uu;
+                            tnm = ok ? tt : tnm;
+                            tdn = ok ? det : tdn;
+                            unm = ok ? (isb ? uu : uu - vv) : unm;
+                            vnm = ok ? (isb ? vv - uu : vv) : vnm;
+                            pr = ok ? (isb ? LI(idb[k]) : LI(ida[k])) : pr;
                             found |= ok;
                         }
                     }

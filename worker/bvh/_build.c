@@ -6,9 +6,17 @@
  * float32 buffers the device traverses (kernels/geometry/bvh_layout.cl
  * documents the layout; keep both in sync).
  *
- *   build(triangles, spheres, packet_width, max_leaf, bins, max_depth, packet_cost)
+ *   build(triangles, spheres, packet_width, max_leaf, bins, max_depth, packet_cost, pairs=None, small_tree=0)
  *     triangles: buffer of float32, n*9 values (v0 v1 v2 per triangle)
  *     spheres:   buffer of float32, m*4 values (cx cy cz r per sphere)
+ *     pairs:     buffer of int32, k*2 values: triangles (a, b) that form one
+ *                parallelogram, a = (p0, p1, p2), b = (p0, p2, p3) (checked by
+ *                worker/geometry.py; here only range and uniqueness). Each pair is
+ *                one primitive of the triangle tree, the other triangles stay
+ *                triangles; leaves hold one kind (a node that would be a leaf of
+ *                both is split by kind).
+ *     small_tree: a tree of at most this many primitives may be a single leaf (max_leaf
+ *                is raised to its size; the SAH still decides)
  *   returns a dict: nodes (bytearray, float32), prims (bytearray, float32),
  *     root (int), and statistics.
  *
@@ -27,9 +35,14 @@
 #define CHILD_OFFSET 48
 #define EMPTY_REF ((int32_t)INT32_MIN)
 #define TRI_ROWS 10               /* v0xyz e1xyz e2xyz id */
+#define PAR_ROWS 12               /* p0xyz e1xyz e2xyz id_a dk id_b */
 #define SPH_ROWS 6                /* cxyz r tolbase id */
-#define LEAF_OFFSET_BITS 27
-#define LEAF_OFFSET_MAX ((1u << LEAF_OFFSET_BITS) - 2u)  /* all ones is reserved (EMPTY) */
+#define LEAF_KIND_SHIFT 29        /* leaf code: kind << 29 | (packets - 1) << 26 | offset */
+#define LEAF_OFFSET_BITS 26       /* offset in units of 2 W floats (every packet has an even row count) */
+#define LEAF_OFFSET_MAX ((1u << LEAF_OFFSET_BITS) - 1u)  /* kind 3 (all ones: EMPTY) is never made */
+#define KIND_TRI 0
+#define KIND_SPH 1
+#define KIND_PAR 2
 #define MAX_BINS 32
 
 typedef struct {
@@ -38,13 +51,14 @@ typedef struct {
 
 typedef struct {  /* a primitive reference, partitioned in place during the build */
     float lo[3], hi[3];
-    int32_t prim;
+    int32_t prim;     /* triangle tree: >= 0 a triangle, < 0 the parallelogram ~prim */
 } Ref;
 
 typedef struct {
     Box box;
     int32_t left, right;  /* BVH2 children; -1 for leaves */
     int32_t start, count; /* the subtree's range in refs (every subtree is contiguous) */
+    int32_t npar;         /* how many of them are parallelograms */
 } Node2;
 
 #define IS_LEAF2(n) ((n)->left < 0)
@@ -55,11 +69,13 @@ typedef struct {
     int64_t nnodes, cap;
     int width;      /* packet width W */
     int max_leaf;   /* primitives per leaf at most */
+    int small_tree; /* trees of at most this many primitives may be one leaf */
     int bins;
     int max_depth;  /* BVH2 depth cap */
     double packet_cost; /* SAH cost of one leaf packet relative to one node test */
     int depth_seen;
     int64_t forced_median;
+    int64_t kind_splits;   /* nodes split into their triangles and their parallelograms */
 } Builder;
 
 static inline void box_empty(Box *b) {
@@ -86,6 +102,14 @@ static inline double box_area(const Box *b) {
 static inline double leaf_cost(const Builder *B, int64_t n) {
     /* SAH cost of the packets of an n-primitive leaf (a packet ~ one wide-node box test) */
     return B->packet_cost * (double)((n + B->width - 1) / B->width);
+}
+
+/* Leaves hold one kind: n primitives of which npar are parallelograms, both kinds
+ * present, cost (about) a node and two leaves. */
+static inline int is_mixed(int64_t n, int64_t npar) { return npar > 0 && npar < n; }
+static inline double leaf_cost2(const Builder *B, int64_t n, int64_t npar) {
+    if (!is_mixed(n, npar)) return leaf_cost(B, n);
+    return 1.0 + leaf_cost(B, n - npar) + leaf_cost(B, npar);
 }
 
 static int ceil_log2(int64_t x) {
@@ -146,7 +170,9 @@ static int build_bvh2(Builder *B, int64_t n) {
         Box bb, cb;
         box_empty(&bb);
         box_empty(&cb);
+        int64_t npar = 0;
         for (int64_t i = 0; i < cnt; i++) {
+            npar += refs[i].prim < 0;
             box_grow_ref(&bb, &refs[i]);
             for (int a = 0; a < 3; a++) {
                 float c = refs[i].lo[a] + refs[i].hi[a];
@@ -156,17 +182,21 @@ static int build_bvh2(Builder *B, int64_t n) {
         }
         Node2 *node = &B->nodes[t.node];
         node->box = bb;
+        node->npar = (int32_t)npar;
         if (t.depth > B->depth_seen) B->depth_seen = t.depth;
 
         int make_leaf = 0;
         int64_t mid = -1;
+        const int64_t lmax = B->max_leaf;
+        const int mixed = is_mixed(cnt, npar);
         if (cnt <= 1) make_leaf = 1;
         else {
-            /* depth budget: a balanced (median) split from here must still fit */
-            int need = ceil_log2((cnt + B->max_leaf - 1) / B->max_leaf);
+            /* depth budget: a balanced (median) split from here must still fit (and a
+             * split by kind under the last leaf-sized node) */
+            int need = ceil_log2((cnt + lmax - 1) / lmax) + mixed;
             int forced = (t.depth + need >= B->max_depth);
-            if (forced && cnt <= B->max_leaf) make_leaf = 1;
-            double leafc = leaf_cost(B, cnt);
+            if (forced && cnt <= lmax) make_leaf = 1;
+            double leafc = leaf_cost2(B, cnt, npar);
             double best = INFINITY;
             int best_axis = -1, best_split = -1;
             double k[3];
@@ -211,9 +241,9 @@ static int build_bvh2(Builder *B, int64_t n) {
                 double split_cost = area > 0 ? 1.0 + best / area : INFINITY;
                 if (best_axis < 0) {
                     /* all centroids in one bin (or coincide): split by count if too big */
-                    if (cnt <= B->max_leaf) make_leaf = 1;
+                    if (cnt <= lmax) make_leaf = 1;
                     else forced = 1;
-                } else if (cnt <= B->max_leaf && leafc <= split_cost) {
+                } else if (cnt <= lmax && leafc <= split_cost) {
                     make_leaf = 1;
                 } else {
                     /* partition refs by bin of the chosen axis */
@@ -241,6 +271,17 @@ static int build_bvh2(Builder *B, int64_t n) {
                 select_median(refs, cnt, mid, axis);
                 B->forced_median++;
             }
+        }
+        if (make_leaf && mixed) {
+            /* one kind per leaf: the triangles, then the parallelograms */
+            int64_t i = 0, j = cnt - 1;
+            while (i <= j) {
+                if (refs[i].prim >= 0) i++;
+                else { Ref tmp = refs[i]; refs[i] = refs[j]; refs[j] = tmp; j--; }
+            }
+            mid = i;
+            make_leaf = 0;
+            B->kind_splits++;
         }
         if (make_leaf) {
             node->left = node->right = -1;
@@ -286,7 +327,9 @@ static float *fbuf_grow(FBuf *f, int64_t k) {
 typedef struct {
     const float *tris;    /* n*9 */
     const float *sph;     /* m*4 */
-    int kind;             /* 0 triangles, 1 spheres */
+    const int32_t *pairs; /* k*2: the triangles of each parallelogram */
+    const int32_t *prim_of; /* triangle tree refs: the unpaired triangles, then ~q per pair q (NULL: no pairs) */
+    int kind;             /* the tree: 0 triangles and parallelograms, 1 spheres */
     Builder *B;
     FBuf *nodes, *prims;
     int64_t wide_nodes, leaves, packets, max_wide_depth, filled_lanes;
@@ -296,14 +339,62 @@ typedef struct {
 static inline int32_t as_i32(float f) { int32_t i; memcpy(&i, &f, 4); return i; }
 static inline float as_f32(int32_t i) { float f; memcpy(&f, &i, 4); return f; }
 
-/* Emit the packets of one BVH2 leaf; returns its (negative) leaf reference. */
+/* 2 |p1 + p3 - p0 - p2|_1 of a parallelogram (0 when its float corners close exactly),
+ * rounded up: the slack its edge tolerance gets for the far edges, whose lines the
+ * device takes through p0 + e1 and p0 + e2 instead of through p2
+ * (kernels/geometry/parallelogram_intersector.cl). */
+static float closure_slack(const float *a, const float *b) {
+    double sum = 0.0;
+    for (int k = 0; k < 3; k++)
+        sum += fabs(((double)a[3 + k] + (double)b[6 + k]) - ((double)a[k] + (double)a[6 + k]));
+    float f = (float)(2.0 * sum);
+    if ((double)f < 2.0 * sum) f = nextafterf(f, INFINITY);
+    return f;
+}
+
+/* Write lane l of packet pk (row stride W) for the primitive ref.prim of kind C->kind. */
+static void write_lane(const Collapse *C, float *pk, int W, int l, int32_t prim) {
+    if (C->kind == 1) {
+        const float *s = C->sph + (int64_t)prim * 4;
+        float r = fabsf(s[3]);
+        float m = fmaxf(fabsf(s[0]), fmaxf(fabsf(s[1]), fabsf(s[2])));
+        for (int a = 0; a < 3; a++) pk[a * W + l] = s[a];
+        pk[3 * W + l] = r;
+        pk[4 * W + l] = r * (r + m);
+        pk[5 * W + l] = as_f32(prim);
+    } else if (prim >= 0) {
+        const float *v = C->tris + (int64_t)prim * 9;
+        for (int a = 0; a < 3; a++) {
+            pk[(0 + a) * W + l] = v[a];
+            pk[(3 + a) * W + l] = v[3 + a] - v[a];
+            pk[(6 + a) * W + l] = v[6 + a] - v[a];
+        }
+        pk[9 * W + l] = as_f32(prim);
+    } else {
+        const int64_t q = ~(int64_t)prim;
+        const int32_t ia = C->pairs[2 * q], ib = C->pairs[2 * q + 1];
+        const float *a = C->tris + (int64_t)ia * 9, *b = C->tris + (int64_t)ib * 9;
+        for (int k = 0; k < 3; k++) {
+            pk[(0 + k) * W + l] = a[k];
+            pk[(3 + k) * W + l] = a[3 + k] - a[k]; /* e1 = p1 - p0, as triangle a's */
+            pk[(6 + k) * W + l] = b[6 + k] - b[k]; /* e2 = p3 - p0, as triangle b's */
+        }
+        pk[9 * W + l] = as_f32(ia);
+        pk[10 * W + l] = closure_slack(a, b);
+        pk[11 * W + l] = as_f32(ib);
+    }
+}
+
+/* Emit the packets of one BVH2 leaf (one kind); returns its (negative) leaf reference. */
 static int32_t emit_leaf(Collapse *C, const Node2 *leaf) {
     const int W = C->B->width;
-    const int rows = C->kind == 0 ? TRI_ROWS : SPH_ROWS;
+    const int kind = C->kind == 1 ? KIND_SPH : (leaf->npar > 0 ? KIND_PAR : KIND_TRI);
+    if (is_mixed(leaf->count, leaf->npar)) { C->error = 2; return EMPTY_REF; }
+    const int rows = kind == KIND_TRI ? TRI_ROWS : (kind == KIND_PAR ? PAR_ROWS : SPH_ROWS);
     int64_t npk = (leaf->count + W - 1) / W;
     if (npk > 8) { C->error = 2; return EMPTY_REF; }
-    if (C->prims->n % W) { C->error = 3; return EMPTY_REF; }
-    int64_t unit = C->prims->n / W;
+    if (C->prims->n % (2 * W)) { C->error = 3; return EMPTY_REF; }
+    int64_t unit = C->prims->n / (2 * W);
     if ((uint64_t)unit > LEAF_OFFSET_MAX) { C->error = 4; return EMPTY_REF; }
     float *out = fbuf_grow(C->prims, npk * rows * W);
     if (!out) { C->error = 1; return EMPTY_REF; }
@@ -313,36 +404,19 @@ static int32_t emit_leaf(Collapse *C, const Node2 *leaf) {
             int64_t i = p * W + l;
             if (i >= leaf->count) i = leaf->count - 1; /* pad with a duplicate: same hit, same id */
             else C->filled_lanes++;
-            int32_t prim = C->B->refs[leaf->start + i].prim;
-            if (C->kind == 0) {
-                const float *v = C->tris + (int64_t)prim * 9;
-                for (int a = 0; a < 3; a++) {
-                    pk[(0 + a) * W + l] = v[a];
-                    pk[(3 + a) * W + l] = v[3 + a] - v[a];
-                    pk[(6 + a) * W + l] = v[6 + a] - v[a];
-                }
-                pk[9 * W + l] = as_f32(prim);
-            } else {
-                const float *s = C->sph + (int64_t)prim * 4;
-                float r = fabsf(s[3]);
-                float m = fmaxf(fabsf(s[0]), fmaxf(fabsf(s[1]), fabsf(s[2])));
-                for (int a = 0; a < 3; a++) pk[a * W + l] = s[a];
-                pk[3 * W + l] = r;
-                pk[4 * W + l] = r * (r + m);
-                pk[5 * W + l] = as_f32(prim);
-            }
+            write_lane(C, pk, W, l, C->B->refs[leaf->start + i].prim);
         }
     }
     C->leaves++;
     C->packets += npk;
-    uint32_t code = ((uint32_t)C->kind << 30) | ((uint32_t)(npk - 1) << LEAF_OFFSET_BITS) | (uint32_t)unit;
+    uint32_t code = ((uint32_t)kind << LEAF_KIND_SHIFT) | ((uint32_t)(npk - 1) << LEAF_OFFSET_BITS) | (uint32_t)unit;
     return ~(int32_t)code;
 }
 
 /* ---- optimal collapse to 8-wide nodes (Ylitie, Karras, Laine 2017, sec. 3.1) -------
  * cost[n][j]: least SAH cost of the BVH2 subtree n when it may occupy up to j child
  * slots of its wide parent (j = 1: n is one child: a leaf or a wide node of its own).
- *   leaf(n)     = A(n) packet_cost ceil(P(n) / W)           (if P(n) <= max_leaf)
+ *   leaf(n)     = A(n) packet_cost ceil(P(n) / W)           (if P(n) <= max_leaf and of one kind)
  *   internal(n) = A(n) + min_i cost[l][i] + cost[r][8 - i]   (n as a wide node)
  *   cost[n][1]  = min(leaf, internal);  cost[n][j] = min(cost[n][j-1], min_i cost[l][i] + cost[r][j - i])
  * Small subtrees thus merge into leaves and sparse bottom nodes fold into their parents. */
@@ -356,7 +430,7 @@ static void dp_compute(const Builder *B, const Node2 *N, int64_t nn, Dp *dp) {
         const Node2 *x = &N[n];
         Dp *d = &dp[n];
         double area = box_area(&x->box);
-        double leaf = x->count <= B->max_leaf ? area * leaf_cost(B, x->count) : INFINITY;
+        double leaf = x->count <= B->max_leaf && !is_mixed(x->count, x->npar) ? area * leaf_cost(B, x->count) : INFINITY;
         if (IS_LEAF2(x)) {
             for (int j = 1; j <= WIDE; j++) { d->cost[j] = leaf; d->split[j] = 0; }
             d->split[1] = 1;
@@ -446,8 +520,24 @@ static int build_tree(Collapse *C, int64_t n, int32_t *root_ref, Box *root_box, 
     for (int64_t i = 0; i < n; i++) {
         Ref *r = &B->refs[i];
         r->prim = (int32_t)i;
-        if (C->kind == 0) {
-            const float *v = C->tris + i * 9;
+        if (C->kind == 0 && C->prim_of) {
+            r->prim = C->prim_of[i];
+        }
+        if (C->kind == 0 && r->prim < 0) {
+            const int64_t q = ~(int64_t)r->prim;
+            const float *a = C->tris + (int64_t)C->pairs[2 * q] * 9, *b = C->tris + (int64_t)C->pairs[2 * q + 1] * 9;
+            for (int k = 0; k < 3; k++) {  /* the four corners p0 p1 p2 (triangle a) and p3 */
+                float lo = a[k], hi = a[k];
+                for (int c = 1; c < 4; c++) {
+                    float x = c < 3 ? a[3 * c + k] : b[6 + k];
+                    if (x < lo) lo = x;
+                    if (x > hi) hi = x;
+                }
+                r->lo[k] = lo;
+                r->hi[k] = hi;
+            }
+        } else if (C->kind == 0) {
+            const float *v = C->tris + (int64_t)r->prim * 9;
             for (int a = 0; a < 3; a++) {
                 float lo = v[a], hi = v[a];
                 if (v[3 + a] < lo) lo = v[3 + a];
@@ -469,18 +559,32 @@ static int build_tree(Collapse *C, int64_t n, int32_t *root_ref, Box *root_box, 
     }
     B->nnodes = 0;
     B->depth_seen = 0;
-    if (build_bvh2(B, n) < 0) return -1;
+    const int max_leaf = B->max_leaf;
+    if (n <= B->small_tree && n > B->max_leaf) B->max_leaf = (int)n;
+    int rc = build_bvh2(B, n);
+    if (rc < 0) { B->max_leaf = max_leaf; return -1; }
     *bvh2_nodes += B->nnodes;
     *root_box = B->nodes[0].box;
     Dp *dp = (Dp *)malloc((size_t)B->nnodes * sizeof(Dp));
-    if (!dp) return -1;
+    if (!dp) { B->max_leaf = max_leaf; return -1; }
     dp_compute(B, B->nodes, B->nnodes, dp);
+    B->max_leaf = max_leaf;
     if (dp_is_leaf(B->nodes, dp, 0)) *root_ref = emit_leaf(C, &B->nodes[0]);
     else *root_ref = collapse(C, dp, 0, 0);
     free(dp);
     free(B->refs);
     B->refs = NULL;
     return C->error ? -1 : 0;
+}
+
+static int get_int_buffer(PyObject *obj, Py_buffer *view, const char *what) {
+    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return -1;
+    if (view->itemsize != 4 || (view->format && strcmp(view->format, "i") != 0 && strcmp(view->format, "<i") != 0 && strcmp(view->format, "=i") != 0 && strcmp(view->format, "l") != 0)) {
+        PyErr_Format(PyExc_TypeError, "%s must be a C-contiguous int32 buffer", what);
+        PyBuffer_Release(view);
+        return -1;
+    }
+    return 0;
 }
 
 static int get_float_buffer(PyObject *obj, Py_buffer *view, const char *what) {
@@ -494,13 +598,15 @@ static int get_float_buffer(PyObject *obj, Py_buffer *view, const char *what) {
 }
 
 static PyObject *py_build(PyObject *self, PyObject *args, PyObject *kw) {
-    static char *kwlist[] = {"triangles", "spheres", "packet_width", "max_leaf", "bins", "max_depth", "packet_cost", NULL};
-    PyObject *tri_obj, *sph_obj;
-    int width = 8, max_leaf = 8, bins = 16, max_depth = 38;
+    static char *kwlist[] = {"triangles", "spheres", "packet_width", "max_leaf", "bins", "max_depth", "packet_cost",
+                             "pairs", "small_tree", NULL};
+    PyObject *tri_obj, *sph_obj, *pair_obj = Py_None;
+    int width = 8, max_leaf = 8, bins = 16, max_depth = 38, small_tree = 0;
     double packet_cost = 1.0;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "OO|iiiid", kwlist, &tri_obj, &sph_obj, &width, &max_leaf, &bins,
-                                     &max_depth, &packet_cost))
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "OO|iiiidOi", kwlist, &tri_obj, &sph_obj, &width, &max_leaf, &bins,
+                                     &max_depth, &packet_cost, &pair_obj, &small_tree))
         return NULL;
+    if (small_tree < 0 || small_tree > 8 * width) return PyErr_Format(PyExc_ValueError, "small_tree must be in 0..%d", 8 * width);
     if (!(packet_cost > 0.0 && packet_cost < 100.0)) return PyErr_Format(PyExc_ValueError, "packet_cost must be in (0, 100)");
     if (width != 4 && width != 8) return PyErr_Format(PyExc_ValueError, "packet_width must be 4 or 8");
     if (max_leaf < 1 || max_leaf > 8 * width) return PyErr_Format(PyExc_ValueError, "max_leaf must be in 1..%d", 8 * width);
@@ -516,10 +622,50 @@ static PyObject *py_build(PyObject *self, PyObject *args, PyObject *kw) {
         PyBuffer_Release(&sv);
         return PyErr_Format(PyExc_ValueError, "triangles must hold n*9 and spheres m*4 float32 values");
     }
+    /* parallelograms: the triangle tree gets the unpaired triangles, then one ref per pair */
+    Py_buffer pv = {0};
+    int have_pairs = 0;
+    int64_t np_ = 0, nrefs = nt;
+    int32_t *prim_of = NULL;
+    if (pair_obj != Py_None) {
+        if (get_int_buffer(pair_obj, &pv, "pairs") < 0) { PyBuffer_Release(&tv); PyBuffer_Release(&sv); return NULL; }
+        have_pairs = 1;
+        np_ = (int64_t)(pv.len / 4) / 2;
+        const char *err = NULL;
+        if (np_ * 2 * 4 != pv.len) err = "pairs must hold k*2 int32 values";
+        uint8_t *used = err || np_ == 0 ? NULL : (uint8_t *)calloc((size_t)nt, 1);
+        if (!err && np_ > 0 && !used) err = "out of memory";
+        const int32_t *pr = (const int32_t *)pv.buf;
+        for (int64_t i = 0; !err && i < 2 * np_; i++) {
+            if (pr[i] < 0 || pr[i] >= nt) err = "pairs index a triangle out of range";
+            else if (used[pr[i]]) err = "a triangle is in two pairs";
+            else used[pr[i]] = 1;
+        }
+        if (!err && np_ > 0) {
+            nrefs = nt - np_;
+            prim_of = (int32_t *)malloc((size_t)(nrefs > 0 ? nrefs : 1) * sizeof(int32_t));
+            if (!prim_of) err = "out of memory";
+            else {
+                int64_t k = 0;
+                for (int64_t i = 0; i < nt; i++)
+                    if (!used[i]) prim_of[k++] = (int32_t)i;
+                for (int64_t q = 0; q < np_; q++) prim_of[k++] = ~(int32_t)q;
+            }
+        }
+        free(used);
+        if (err) {
+            free(prim_of);
+            PyBuffer_Release(&tv);
+            PyBuffer_Release(&sv);
+            PyBuffer_Release(&pv);
+            return PyErr_Format(PyExc_ValueError, "%s", err);
+        }
+    }
 
     Builder B = {0};
     B.width = width;
     B.max_leaf = max_leaf;
+    B.small_tree = small_tree;
     B.bins = bins;
     B.max_depth = max_depth;
     B.packet_cost = packet_cost;
@@ -527,6 +673,8 @@ static PyObject *py_build(PyObject *self, PyObject *args, PyObject *kw) {
     Collapse C = {0};
     C.tris = (const float *)tv.buf;
     C.sph = (const float *)sv.buf;
+    C.pairs = have_pairs ? (const int32_t *)pv.buf : NULL;
+    C.prim_of = prim_of;
     C.B = &B;
     C.nodes = &nodes;
     C.prims = &prims;
@@ -538,14 +686,14 @@ static PyObject *py_build(PyObject *self, PyObject *args, PyObject *kw) {
 
     Py_BEGIN_ALLOW_THREADS
     /* reserve the root slot first when both kinds exist, so the root is node 0 */
-    int both = nt > 0 && ns > 0;
+    int both = nrefs > 0 && ns > 0;
     if (both) {
         if (!fbuf_grow(&nodes, NODE_FLOATS)) rc = -1;
         else C.wide_nodes++;
     }
-    if (rc == 0 && nt > 0) {
+    if (rc == 0 && nrefs > 0) {
         C.kind = 0;
-        rc = build_tree(&C, nt, &roots[0], &boxes[0], &bvh2_nodes);
+        rc = build_tree(&C, nrefs, &roots[0], &boxes[0], &bvh2_nodes);
         depth_tri = B.depth_seen;
     }
     if (rc == 0 && ns > 0) {
@@ -563,8 +711,10 @@ static PyObject *py_build(PyObject *self, PyObject *args, PyObject *kw) {
 
     free(B.nodes);
     free(B.refs);
+    free(prim_of);
     PyBuffer_Release(&tv);
     PyBuffer_Release(&sv);
+    if (have_pairs) PyBuffer_Release(&pv);
     if (rc != 0) {
         free(nodes.p);
         free(prims.p);
@@ -573,8 +723,8 @@ static PyObject *py_build(PyObject *self, PyObject *args, PyObject *kw) {
         return PyErr_NoMemory();
     }
     int32_t root = EMPTY_REF;
-    if (nt > 0 && ns > 0) root = 0;
-    else if (nt > 0) root = roots[0];
+    if (nrefs > 0 && ns > 0) root = 0;
+    else if (nrefs > 0) root = roots[0];
     else if (ns > 0) root = roots[1];
 
     PyObject *nb = PyByteArray_FromStringAndSize(nodes.p ? (const char *)nodes.p : "", (Py_ssize_t)(nodes.n * 4));
@@ -583,20 +733,21 @@ static PyObject *py_build(PyObject *self, PyObject *args, PyObject *kw) {
     free(prims.p);
     if (!nb || !pb) { Py_XDECREF(nb); Py_XDECREF(pb); return NULL; }
     PyObject *res = Py_BuildValue(
-        "{s:N,s:N,s:i,s:L,s:L,s:L,s:L,s:L,s:i,s:i,s:L,s:L,s:i}",
+        "{s:N,s:N,s:i,s:L,s:L,s:L,s:L,s:L,s:i,s:i,s:L,s:L,s:i,s:L,s:L}",
         "nodes", nb, "prims", pb, "root", (int)root,
         "wide_nodes", (long long)C.wide_nodes, "leaves", (long long)C.leaves,
         "packets", (long long)C.packets, "bvh2_nodes", (long long)bvh2_nodes,
         "max_wide_depth", (long long)C.max_wide_depth,
         "bvh2_depth_triangles", depth_tri, "bvh2_depth_spheres", depth_sph,
         "forced_median_splits", (long long)B.forced_median,
-        "filled_lanes", (long long)C.filled_lanes, "packet_width", width);
+        "filled_lanes", (long long)C.filled_lanes, "packet_width", width,
+        "parallelograms", (long long)np_, "kind_splits", (long long)B.kind_splits);
     return res;
 }
 
 static PyMethodDef methods[] = {
     {"build", (PyCFunction)(void (*)(void))py_build, METH_VARARGS | METH_KEYWORDS,
-     "build(triangles, spheres, packet_width=8, max_leaf=8, bins=16, max_depth=38, packet_cost=1.0) -> dict"},
+     "build(triangles, spheres, packet_width=8, max_leaf=8, bins=16, max_depth=38, packet_cost=1.0, pairs=None) -> dict"},
     {NULL, NULL, 0, NULL},
 };
 
@@ -609,6 +760,7 @@ PyMODINIT_FUNC PyInit__build(void) {
     PyModule_AddIntConstant(m, "NODE_FLOATS", NODE_FLOATS);
     PyModule_AddIntConstant(m, "TRI_ROWS", TRI_ROWS);
     PyModule_AddIntConstant(m, "SPH_ROWS", SPH_ROWS);
+    PyModule_AddIntConstant(m, "PAR_ROWS", PAR_ROWS);
     PyModule_AddIntConstant(m, "EMPTY_REF", EMPTY_REF);
     return m;
 }

@@ -11,15 +11,23 @@ opening the largest child) and writes the two float32 buffers that
   as SoA rows ``lo.x, hi.x, lo.y, hi.y, lo.z, hi.z`` (8 floats each), then 8
   child references (int32 bits), then 8 floats of padding;
 * ``prims``: leaf packets of ``packet_width`` primitives in SoA rows; a
-  triangle packet has 10 rows (v0 xyz, e1 xyz, e2 xyz, id), a
-  sphere packet 6 rows (centre xyz, radius, tolerance base, id).
+  triangle packet has 10 rows (v0 xyz, e1 xyz, e2 xyz, id), a parallelogram
+  packet 12 rows (p0 xyz, e1 xyz, e2 xyz, id of triangle a, closure slack dk,
+  id of triangle b), a sphere packet 6 rows (centre xyz, radius, tolerance
+  base, id).
+
+Parallelograms (``pairs``: triangles a = (p0, p1, p2) and b = (p0, p2, p3) of a
+planar quad with p2 = p1 + p3 - p0, see worker/geometry.py) are one primitive
+each in the triangle tree; a leaf holds one kind (a node that would be a leaf
+of both kinds is split by kind).
 
 Child references: ``>= 0`` inner node index; ``EMPTY_REF`` (INT32_MIN) no
-child; other negatives ``~code`` are leaves, ``code = kind << 30 |
-(packets - 1) << 27 | offset`` with ``offset`` counted in units of
-``packet_width`` floats and ``kind`` 0 for triangles, 1 for spheres. Triangles
-and spheres get separate trees; when both exist node 0 is a root whose two
-children are their roots.
+child; other negatives ``~code`` are leaves, ``code = kind << 29 |
+(packets - 1) << 26 | offset`` with ``offset`` counted in units of 2
+``packet_width`` floats (all packets have an even number of rows) and ``kind``
+0 for triangles, 1 for spheres, 2 for parallelograms. Triangles (with the
+parallelograms) and spheres get separate trees; when both exist node 0 is a
+root whose two children are their roots.
 """
 
 from __future__ import annotations
@@ -35,6 +43,7 @@ WIDE = _build.WIDE
 NODE_FLOATS = _build.NODE_FLOATS
 TRI_ROWS = _build.TRI_ROWS
 SPH_ROWS = _build.SPH_ROWS
+PAR_ROWS = _build.PAR_ROWS
 EMPTY_REF = _build.EMPTY_REF
 
 # Defaults chosen by bench/rays.py measurements (see the module docstring there).
@@ -42,6 +51,13 @@ PACKET_WIDTH = 8
 MAX_LEAF = 8
 BINS = 16
 PACKET_COST = 1.0  # SAH cost of a leaf packet relative to a node test
+# A tree of at most SMALL_TREE primitives (4 packets) may be a single leaf (the SAH
+# decides; max_leaf otherwise forces a node over leaves): the Cornell box's 18
+# parallelograms as one leaf of 3 packets instead of a node over 4 leaves made its
+# closest-hit queries 1.3x (16-ray packets) and 1.25x (per ray), shadow rays 1.03x
+# and 1.65x faster: a node culls little for incoherent rays in a closed room. Larger
+# leaves everywhere (max_leaf 16-64) cost 5-7 % on incoherent rays over 200k triangles.
+SMALL_TREE = 32
 # BVH2 depth cap (median splits take over near it). The kernels' traversal stack
 # (64 entries) is overflow-proof for wide trees up to 40 levels deep.
 MAX_DEPTH = 38
@@ -78,19 +94,29 @@ def build_bvh(
     triangles: np.ndarray,
     spheres: np.ndarray | None = None,
     *,
+    pairs: np.ndarray | None = None,
     packet_width: int = PACKET_WIDTH,
     max_leaf: int = MAX_LEAF,
     bins: int = BINS,
     max_depth: int = MAX_DEPTH,
     packet_cost: float = PACKET_COST,
+    small_tree: int = SMALL_TREE,
 ) -> BVH:
-    """The device BVH of ``triangles`` (n, 3, 3) and ``spheres`` (m, 4: centre, radius)."""
+    """The device BVH of ``triangles`` (n, 3, 3) and ``spheres`` (m, 4: centre, radius);
+    ``pairs`` (k, 2): triangle indices (a, b) intersected as one parallelogram each
+    (checked by worker.geometry.check_parallelograms; here only range and uniqueness)."""
     tris = _as_f32(triangles, (3, 3), "triangles")
     sph = _as_f32(spheres if spheres is not None else np.zeros((0, 4), np.float32), (4,), "spheres")
+    pr = None
+    if pairs is not None and np.size(pairs):
+        pr = np.asarray(pairs)
+        if pr.ndim != 2 or pr.shape[1] != 2 or not np.issubdtype(pr.dtype, np.integer):
+            raise ValueError(f"pairs must be integers of shape (k, 2), got {pr.dtype} {pr.shape}")
+        pr = np.ascontiguousarray(pr, dtype=np.int32)
     if not 4 <= max_depth <= MAX_DEPTH:
         raise ValueError(f"max_depth must be in 4..{MAX_DEPTH}")
     t0 = time.perf_counter()
-    out = _build.build(tris, sph, packet_width, max_leaf, bins, max_depth, packet_cost)
+    out = _build.build(tris, sph, packet_width, max_leaf, bins, max_depth, packet_cost, pr, min(small_tree, 8 * packet_width))
     seconds = time.perf_counter() - t0
     nodes = np.frombuffer(out.pop("nodes"), dtype=np.float32)
     prims = np.frombuffer(out.pop("prims"), dtype=np.float32)
@@ -99,13 +125,17 @@ def build_bvh(
         raise RuntimeError(f"BVH too deep for the traversal stack: {out['max_wide_depth']}")
     out["n_triangles"] = len(tris)
     out["n_spheres"] = len(sph)
+    out["n_primitives"] = len(tris) - out["parallelograms"] + len(sph)
     return BVH(nodes=nodes, prims=prims, root=root, packet_width=packet_width, build_seconds=seconds, stats=out)
+
+
+LEAF_TRI, LEAF_SPH, LEAF_PAR = 0, 1, 2
 
 
 def decode_leaf(ref: int) -> tuple[int, int, int]:
     """(kind, packets, offset in units of packet_width floats) of a leaf reference."""
     code = ~ref & 0x7FFFFFFF
-    return code >> 30, ((code >> 27) & 7) + 1, code & ((1 << 27) - 1)
+    return code >> 29, ((code >> 26) & 7) + 1, 2 * (code & ((1 << 26) - 1))
 
 
 def triangle_packets(triangles: np.ndarray, packet_width: int = PACKET_WIDTH) -> np.ndarray:
@@ -118,6 +148,32 @@ def triangle_packets(triangles: np.ndarray, packet_width: int = PACKET_WIDTH) ->
     rows[:, 6:9] = (t[:, 2] - t[:, 0])[:, :, None]
     rows[:, 9] = np.arange(len(t), dtype=np.int32).view(np.float32)[:, None]
     return rows.reshape(-1)
+
+
+def parallelogram_packets(corners: np.ndarray, ids: np.ndarray | None = None, packet_width: int = PACKET_WIDTH) -> np.ndarray:
+    """One leaf packet per parallelogram of ``corners`` (k, 4, 3: p0 p1 p2 p3, p2 = p1 + p3 - p0
+    up to rounding), laid out as the builder writes them (triangle ids ``ids`` (k, 2), by
+    default 2i and 2i + 1): for testing the intersector on single parallelograms."""
+    c = np.ascontiguousarray(corners, np.float32).reshape(-1, 4, 3)
+    k = len(c)
+    ids = np.stack([2 * np.arange(k), 2 * np.arange(k) + 1], 1) if ids is None else np.asarray(ids).reshape(-1, 2)
+    rows = np.empty((k, PAR_ROWS, packet_width), np.float32)
+    rows[:, 0:3] = c[:, 0, :, None]
+    rows[:, 3:6] = (c[:, 1] - c[:, 0])[:, :, None]
+    rows[:, 6:9] = (c[:, 3] - c[:, 0])[:, :, None]
+    rows[:, 9] = ids[:, 0].astype(np.int32).view(np.float32)[:, None]
+    rows[:, 10] = closure_slack(c)[:, None]
+    rows[:, 11] = ids[:, 1].astype(np.int32).view(np.float32)[:, None]
+    return rows.reshape(-1)
+
+
+def closure_slack(corners: np.ndarray) -> np.ndarray:
+    """2 |p1 + p3 - p0 - p2|_1 per parallelogram (float64 on the float32 corners), rounded up to
+    float32 exactly as the builder does."""
+    c = np.asarray(corners, np.float32).astype(np.float64).reshape(-1, 4, 3)
+    s = 2.0 * np.abs((c[:, 1] + c[:, 3]) - (c[:, 0] + c[:, 2])).sum(axis=1)
+    f = s.astype(np.float32)
+    return np.where(f.astype(np.float64) < s, np.nextafter(f, np.float32(np.inf)), f).astype(np.float32)
 
 
 def sphere_packets(spheres: np.ndarray, packet_width: int = PACKET_WIDTH) -> np.ndarray:

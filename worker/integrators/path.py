@@ -10,7 +10,9 @@ size (LOCAL_SIZE: small, so that a pass still has several work-groups per thread
 Ray queries go through the packet traversal (kernels/integrators/packet_trace.cl)
 on scenes of at most ``PACKET_MAX_PRIMS`` primitives (packets won up to ~250
 triangles by 1.2-1.3x, lost from ~1000 on), and through the geometry
-core's per-ray traversal, one lane at a time, on larger ones.
+core's per-ray traversal, one lane at a time, on larger ones. Primitives are
+counted as the BVH holds them: a parallelogram (two triangles of a rectangle,
+quad or box face, tested at once) counts once.
 """
 
 from __future__ import annotations
@@ -48,6 +50,8 @@ class PathTracer:
         self.kernel = cl.Kernel(program, "path_trace")
         integ = scene.integrator
         film = scene.film
+        if n_prims is None:
+            n_prims = getattr(geometry_args, "n_primitives", None)  # worker.geometry.GeometryArgs
         if n_prims is None:
             n_prims = int(geometry_args[3]) + int(geometry_args[4])
         self.packet_mode = int(n_prims <= PACKET_MAX_PRIMS if packet_mode is None else packet_mode)

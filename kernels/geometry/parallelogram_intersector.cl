@@ -1,0 +1,130 @@
+// Ray–parallelogram intersection: one test for the two triangles a = (p0, p1, p2)
+// and b = (p0, p2, p3) of a planar quad with p2 = p1 + p3 - p0 (rectangles, quads,
+// box faces: worker/scene_compile.py, worker/geometry.py), stored as p0,
+// e1 = p1 - p0, e2 = p3 - p0. The same Cramer's rule as the triangles'
+// (geometry/triangle_intersector_moeller.cl) on
+//   (-d  e1  e2) (t, u, v)^T = o - p0,   P = p0 + u e1 + v e2,
+// with the parallelogram's edge conditions 0 <= u <= 1, 0 <= v <= 1 in place of
+// u, v >= 0, u + v <= 1: four edge tests of the unnormalised uu = u det, vv = v det
+// against -tol and det + tol.
+//
+// Watertightness, as for the triangles: each edge test is the Plücker product of
+// the ray with the edge's line, exactly opposite to that of the face across the
+// edge, computed with a rounding error below tol. The edges p0-p1 (vv = 0) and
+// p0-p3 (uu = 0) are exactly those of triangles a and b. The far edges p1-p2
+// (uu = det) and p3-p2 (vv = det) are taken through p0 + e1 and p0 + e2 with
+// directions e2 and e1, i.e. through the implied corner p0 + e1 + e2, which
+// differs from the stored float corner p2 by the closure error D = p1 + p3 - p0 - p2
+// (float32 corners of a float64 parallelogram rarely close exactly). That moves
+// their Plücker products by at most |d|_1 (|s|_1 + scale) |D|_1, so the tolerance
+// gets the per-parallelogram slack dk = 2 |D|_1 (the builder's; 0 when the corners
+// close exactly, as in the Cornell box):
+//   tol = |d|_1 (TRI_TOL scale + dk) (|s|_1 + scale),  scale = |e1|_1 + |e2|_1.
+// The builder only pairs triangles whose |D|_1 is at most 2^-20 scale
+// (worker/geometry.py PAR_CLOSURE_TOL), so the slack stays within a few TRI_TOL.
+//
+// The hit reports the triangle it lies in, as if the two triangles had been
+// tested: u >= v: triangle a, barycentrics of its vertices 1 and 2 (u - v, v);
+// u < v: triangle b, (u, v - u).
+#ifndef GEOMETRY_PARALLELOGRAM_CL
+#define GEOMETRY_PARALLELOGRAM_CL
+
+#include "core/ray.cl"
+#include "geometry/bvh_layout.cl"
+#include "geometry/triangle_intersector_moeller.cl"
+
+// Packet rows (bvh_layout.cl): p0 xyz, e1 xyz, e2 xyz, id a, dk, id b.
+#define PAR_ROWS 12
+#define PAR_IDA_ROW 9
+#define PAR_DK_ROW 10
+#define PAR_IDB_ROW 11
+
+#define PAR_PACKET_BODY(pk, o, d, dsc)                                                   \
+    const PKF e1x = PK_LOAD(pk, 3), e1y = PK_LOAD(pk, 4), e1z = PK_LOAD(pk, 5);         \
+    const PKF e2x = PK_LOAD(pk, 6), e2y = PK_LOAD(pk, 7), e2z = PK_LOAD(pk, 8);         \
+    const PKF px = (d).y * e2z - (d).z * e2y;                                             \
+    const PKF py = (d).z * e2x - (d).x * e2z;                                             \
+    const PKF pz = (d).x * e2y - (d).y * e2x;                                             \
+    PKF det = e1x * px + e1y * py + e1z * pz;                                             \
+    const PKF sx = (o).x - PK_LOAD(pk, 0);                                                \
+    const PKF sy = (o).y - PK_LOAD(pk, 1);                                                \
+    const PKF sz = (o).z - PK_LOAD(pk, 2);                                                \
+    PKF uu = sx * px + sy * py + sz * pz;                                                 \
+    const PKF qx = sy * e1z - sz * e1y;                                                   \
+    const PKF qy = sz * e1x - sx * e1z;                                                   \
+    const PKF qz = sx * e1y - sy * e1x;                                                   \
+    PKF vv = (d).x * qx + (d).y * qy + (d).z * qz;                                        \
+    PKF tt = e2x * qx + e2y * qy + e2z * qz;                                              \
+    const PKI sgn = PK_AS_I(det) & (PKI)(BVH_EMPTY_REF);                                  \
+    det = PK_AS_F(PK_AS_I(det) ^ sgn);                                                    \
+    uu = PK_AS_F(PK_AS_I(uu) ^ sgn);                                                      \
+    vv = PK_AS_F(PK_AS_I(vv) ^ sgn);                                                      \
+    tt = PK_AS_F(PK_AS_I(tt) ^ sgn);                                                      \
+    const PKF esc = pk_abs(e1x) + pk_abs(e1y) + pk_abs(e1z) + pk_abs(e2x) + pk_abs(e2y) + pk_abs(e2z); \
+    const PKF tolk = TRI_TOL * esc + PK_LOAD(pk, PAR_DK_ROW);                             \
+    const PKF tol = ((dsc) * tolk) * (pk_abs(sx) + pk_abs(sy) + pk_abs(sz) + esc);        \
+    const PKF dtol = det + tol;                                                           \
+    PKI ok = (uu >= -tol) & (vv >= -tol) & (uu <= dtol) & (vv <= dtol) &                  \
+             (det > ((dsc) * TRI_DET_EPS) * esc * esc) & (tt > 0.0f);
+
+// Closest hit among the packet's parallelograms with t < *t: updates *t, and *u, *v,
+// *prim as the hit triangle's (a or b).
+inline bool par_packet_closest(__global const float* restrict pk, float3 o, float3 d, float dsc,
+                               float* t, float* u, float* v, int* prim) {
+    PAR_PACKET_BODY(pk, o, d, dsc)
+    if (!pk_any(ok)) return false;
+    const PKF th = tt / (ok ? det : (PKF)(1.0f));
+    ok &= th < (PKF)(*t);
+    if (!pk_any(ok)) return false;
+    PkLanes tm, ul, vl, dl;
+    tm.v = ok ? th : (PKF)(RAY_TMAX_F);
+    const float best = pk_hmin(tm.v);
+    int lane = 0;
+    for (int i = GEOM_PACKET_W - 1; i >= 0; --i)
+        if (tm.a[i] == best) lane = i;
+    ul.v = uu;
+    vl.v = vv;
+    dl.v = det;
+    const float inv = 1.0f / dl.a[lane];
+    const float a = ul.a[lane], b = vl.a[lane];
+    *t = best;
+    if (b > a) {  // triangle b = (p0, p2, p3)
+        *u = a * inv;
+        *v = (b - a) * inv;
+        *prim = as_int(pk[PAR_IDB_ROW * GEOM_PACKET_W + lane]);
+    } else {      // triangle a = (p0, p1, p2)
+        *u = (a - b) * inv;
+        *v = b * inv;
+        *prim = as_int(pk[PAR_IDA_ROW * GEOM_PACKET_W + lane]);
+    }
+    return true;
+}
+
+// Any parallelogram of the packet hit with 0 < t < tmax.
+inline bool par_packet_any(__global const float* restrict pk, float3 o, float3 d, float dsc, float tmax) {
+    PAR_PACKET_BODY(pk, o, d, dsc)
+    if (!pk_any(ok)) return false;
+    const PKF th = tt / (ok ? det : (PKF)(1.0f));
+    return pk_any(ok & (th < (PKF)(tmax)));
+}
+
+typedef struct { float t, u, v; int prim; int found; } ParLeafHit;
+
+// The closest hit among the npk parallelogram packets at pk with t < tmax (found = 0:
+// none), for the per-ray traversal (geometry/bvh_traverse.cl). Not inlined and
+// returning a value: inlined, or with pointers to the traversal's hit state, it made
+// the traversal's triangle leaves ~9 % slower on incoherent rays (200k triangles), the
+// state no longer kept in registers; this way triangle-only scenes run as before.
+__attribute__((noinline)) ParLeafHit par_leaf_closest(__global const float* restrict pk, int npk, float3 o, float3 d,
+                                                      float dsc, float tmax) {
+    ParLeafHit h;
+    h.t = tmax;
+    h.u = h.v = 0.0f;
+    h.prim = 0;
+    h.found = 0;
+    for (int i = 0; i < npk; ++i, pk += PAR_ROWS * GEOM_PACKET_W)
+        h.found |= par_packet_closest(pk, o, d, dsc, &h.t, &h.u, &h.v, &h.prim);
+    return h;
+}
+
+#endif
