@@ -1097,7 +1097,7 @@ paths:
         description: resume after this event
       responses:
         '200':
-          description: snapshot, state, tile, progress, takeover, error, blocklisted, retry
+          description: snapshot, state, stage, tile, photon, progress, takeover, error, blocklisted, retry
           content:
             text/event-stream: {}
         '401':
@@ -1815,6 +1815,12 @@ components:
           - type: integer
           - type: 'null'
           title: Tile
+        photon_task:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Photon Task
+          description: photon task being traced (photon-mapping jobs)
         tiles_done:
           type: integer
           title: Tiles Done

@@ -278,11 +278,20 @@ def workers(ctx: typer.Context, as_json: bool = typer.Option(False, "--json")):
         if as_json:
             out.print_json(json.dumps(rows))
             return
-        table = Table("id", "alive", "device", "job", "tile", "done", "failed")
+        table = Table("id", "alive", "device", "job", "task", "done", "failed")
         for w in rows:
             table.add_row(w["id"], "yes" if w["alive"] else "no", w["device"], w.get("job") or "",
-                          "" if w.get("tile") is None else str(w["tile"]), str(w["tiles_done"]), str(w["tiles_failed"]))
+                          _worker_task(w), str(w["tiles_done"]), str(w["tiles_failed"]))
         out.print(table)
+
+
+def _worker_task(w: dict) -> str:
+    """What a worker is busy with, as the workers table shows it: ``tile 12``, ``photons 3`` or blank."""
+    if w.get("tile") is not None:
+        return f"tile {w['tile']}"
+    if w.get("photon_task") is not None:
+        return f"photons {w['photon_task']}"
+    return ""
 
 
 # -- farm processes -------------------------------------------------------------------------

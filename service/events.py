@@ -4,7 +4,10 @@ The queue's scripts append an event to the job's event stream in the same
 atomic step as each change (so no change goes unreported and none is
 reported that did not happen): ``state`` (``{state, previous}``), ``tile``
 (``{tile, state, worker, ...}``; a ``done`` tile carries ``done`` and
-``total``), ``takeover``, ``error``, ``blocklisted`` and ``retry``. This
+``total``), ``photon`` (the same for a photon task of a photon-mapping job,
+``{kind, task, state, worker, ...}``), ``stage`` (``{stage, kind, tasks}``
+when a job's next stage of tasks is released, e.g. from ``photons`` to
+``gather``), ``takeover``, ``error``, ``blocklisted`` and ``retry``. This
 module turns them into SSE messages: the id is the stream entry id, so a
 client that reconnects with ``Last-Event-ID`` resumes exactly where it left
 off; a ``progress`` message follows every finished tile; a fresh connection

@@ -150,6 +150,7 @@ class WorkerInfo(BaseModel):
     started_at: float | None = None
     job: str | None = Field(default=None, description="job of the tile being rendered")
     tile: int | None = None
+    photon_task: int | None = Field(default=None, description="photon task being traced (photon-mapping jobs)")
     tiles_done: int = 0
     tiles_failed: int = 0
     scenes_built: int = Field(default=0, description="scenes parsed and uploaded (one per job while it stays cached)")

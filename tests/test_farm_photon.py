@@ -310,6 +310,12 @@ def test_kill_9_mid_photon_task_is_taken_over_and_the_image_is_still_right(farm_
     farm.wait_workers(1)
     jid = farm.client.submit(scene)["id"]
     task = wait_photon_task(farm, jid, "victim")
+    # The workers list says what the victim is busy with (the dashboard's workers table shows it).
+    deadline = time.monotonic() + 10
+    while (info := next(w for w in farm.client.workers() if w["id"] == "victim"))["photon_task"] is None:
+        assert time.monotonic() < deadline, info
+        time.sleep(0.05)
+    assert info["photon_task"] == task["index"] and info["tile"] is None and info["job"] == jid
     os.kill(farm.workers[0].pid, signal.SIGKILL)
     farm.workers[0].wait()
     farm.add_worker(CLFARM_WORKER_ID="healthy")

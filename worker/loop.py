@@ -187,6 +187,7 @@ class Worker:
             "compute_units": self.device.compute_units if self.device else "",
             "job": cur.task.job if cur else "",
             "tile": cur.task.tile if cur and cur.task.kind == "tile" else "",
+            "photon_task": cur.task.tile if cur and cur.task.kind == "photon" else "",
             "scenes_built": self.cache.builds,
         }
 

@@ -908,6 +908,7 @@ class Queue:
                     started_at=_ms_to_s(h.get("started_at")),
                     job=h.get("job") or None,
                     tile=int(h["tile"]) if h.get("tile") else None,
+                    photon_task=int(h["photon_task"]) if h.get("photon_task") else None,
                     tiles_done=int(h.get("tiles_done", 0)),
                     tiles_failed=int(h.get("tiles_failed", 0)),
                     scenes_built=int(h.get("scenes_built", 0)),

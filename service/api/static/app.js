@@ -831,7 +831,7 @@
         const state = !w.alive
           ? badge('offline')
           : w.job
-            ? h('span', null, badge('rendering'), ' ', h('a', { href: `#/jobs/${w.job}`, class: 'mono' }, w.job), w.tile != null ? ` · tile ${w.tile}` : '')
+            ? h('span', null, badge('rendering'), ' ', h('a', { href: `#/jobs/${w.job}`, class: 'mono' }, w.job), w.tile != null ? ` · tile ${w.tile}` : w.photon_task != null ? ` · photons ${w.photon_task}` : '')
             : badge('idle');
         const ago = now() - w.last_seen;
         return h('tr', { 'data-worker': w.id, 'data-state': !w.alive ? 'offline' : w.job ? 'rendering' : 'idle' },
