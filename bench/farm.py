@@ -1,13 +1,16 @@
 """The farm's overhead and dispatch rate.
 
-``python -m bench.farm [--spp 16] [--size 512] [--tiles 20000] [--tile-sizes 32 64]`` prints:
+``python -m bench.farm [--spp 16 64] [--size 512] [--tiles 20000] [--tile-sizes 32 64]`` prints:
 
-1. The Cornell box at SIZE×SIZE rendered in-process (`render_frame`, in a
-   subprocess of its own, after a warm-up that pays the program build) vs
+1. The Cornell box at SIZE×SIZE rendered in-process (`render_frame` and the
+   EXR written, as `clfarm render --in-process` does, in a subprocess of its
+   own, after a warm-up that pays the program build) vs
    through a local farm (private Redis, the API, 1 and then 2 workers; wall
    time from submit to the final EXR being ready, after a warm-up job):
    overhead % (target ≤ 10 % with 2 workers) and 1 vs 2 workers, for each
-   tile size (the per-tile costs make the overhead depend on the tile count).
+   tile size and sample count: the per-tile costs (claim, EXR encode, upload,
+   store, complete: a few ms of CPU each, on the cores that render) are fixed,
+   so short tiles pay relatively more. The absolute overhead is printed too.
    On a 2-core machine two workers share the same cores (the local farm gives
    each PoCL cores/workers threads), so 2 workers cannot be faster than one;
    the figure shows what the farm's bookkeeping costs.
@@ -42,8 +45,13 @@ def cornell(size: int, spp: int, tile: int = 32) -> dict:
     return scene
 
 
+# What `clfarm render --in-process` does: render every tile, assemble, write the EXR
+# (the farm's time runs until its EXR is written too).
 _IN_PROCESS = r"""
-import json, sys
+import json, sys, tempfile, time
+from pathlib import Path
+from service import __version__
+from service.imaging.exr import frame_metadata, write_exr
 from service.scene import validate_scene
 from worker.assets import AssetSource
 from worker.device import default_device
@@ -51,8 +59,12 @@ from worker.render import render_frame
 scene = validate_scene(json.loads(sys.stdin.read()))
 warm = scene.model_copy(update={"film": scene.film.model_copy(update={"width": 32, "height": 32})})
 render_frame(warm, AssetSource())
-_, seconds = render_frame(scene, AssetSource())
-print(json.dumps({"seconds": seconds, "device": default_device().description()}))
+with tempfile.TemporaryDirectory() as tmp:
+    t0 = time.perf_counter()
+    image, seconds = render_frame(scene, AssetSource())
+    write_exr(Path(tmp) / "out.exr", image, frame_metadata(scene, seconds, __version__), half=scene.film.half)
+    total = time.perf_counter() - t0
+print(json.dumps({"seconds": total, "render_seconds": seconds, "device": default_device().description()}))
 """
 
 
@@ -134,7 +146,7 @@ def dispatch(tiles: int, consumers: int, tmp: Path) -> float:
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--size", type=int, default=512)
-    ap.add_argument("--spp", type=int, default=16)
+    ap.add_argument("--spp", type=int, nargs="+", default=[16, 64])
     ap.add_argument("--tiles", type=int, default=20000)
     ap.add_argument("--tiny", type=int, default=128, help="film edge of the tiny-tile end-to-end run")
     ap.add_argument("--tile-sizes", type=int, nargs="+", default=[32, 64])
@@ -143,18 +155,23 @@ def main(argv: list[str] | None = None) -> None:
         tmp = Path(t)
         # Per-tile costs (claim, EXR encode, upload, store, complete) are paid per tile while
         # the cores are busy rendering, so the overhead depends on the tile count: both shown.
-        for tile in args.tile_sizes:
-            scene = cornell(args.size, args.spp, tile)
-            ref = in_process(scene)
-            if tile == args.tile_sizes[0]:
-                print(f"device: {ref['device']}")
-            n_tiles = (-(-args.size // tile)) ** 2
-            print(f"cornell box {args.size}x{args.size}, {args.spp} spp, tiles {tile}x{tile} ({n_tiles} tiles):")
-            print(f"  in-process render_frame      {ref['seconds']:8.2f} s")
-            farm = {w: through_farm(scene, w, tmp / f"t{tile}") for w in (1, 2)}
-            for w, s in farm.items():
-                print(f"  farm, {w} worker(s)            {s:8.2f} s   overhead {100 * (s / ref['seconds'] - 1):+6.1f} %")
-            print(f"  2 workers vs 1: {farm[1] / farm[2]:.2f}x")
+        first = True
+        for spp in args.spp:
+            for tile in args.tile_sizes:
+                scene = cornell(args.size, spp, tile)
+                ref = in_process(scene)
+                if first:
+                    print(f"device: {ref['device']}")
+                    first = False
+                n_tiles = (-(-args.size // tile)) ** 2
+                print(f"cornell box {args.size}x{args.size}, {spp} spp, tiles {tile}x{tile} ({n_tiles} tiles):")
+                print(f"  in-process (render + EXR)    {ref['seconds']:8.2f} s   (render_frame {ref['render_seconds']:.2f} s)")
+                farm = {w: through_farm(scene, w, tmp / f"s{spp}t{tile}") for w in (1, 2)}
+                for w, s in farm.items():
+                    extra = s - ref["seconds"]
+                    print(f"  farm, {w} worker(s)            {s:8.2f} s   overhead {100 * (s / ref['seconds'] - 1):+6.1f} %"
+                          f"  ({extra:+.2f} s, {1000 * extra / n_tiles:+.1f} ms per tile)")
+                print(f"  2 workers vs 1: {farm[1] / farm[2]:.2f}x")
         print(f"dispatch through one Redis ({args.tiles} tasks, claim + complete scripts, no render):")
         for c in (1, 2):
             print(f"  {c} consumer(s)                {dispatch(args.tiles, c, tmp):8.0f} tiles/s")

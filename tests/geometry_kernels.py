@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 import kernels
-from worker.bvh.build import sphere_packets, triangle_packets
+from worker.bvh.build import parallelogram_packets, sphere_packets, triangle_packets
 
 F32_EPS = np.float32(2.0**-24)
 
@@ -34,6 +34,26 @@ __kernel void tri_pairs(__global const float* restrict packets, int n_prim,
     out[gid] = hit ? (float4)(t, u, v, as_float(prim)) : (float4)(-1.0f, 0.0f, 0.0f, as_float(-1));
     any_out[gid] = tri_packet_any(pk, o, d, dsc, tmax) ? 1 : 0;
     TRI_PACKET_BODY(pk, o, d, dsc)
+    raw[gid] = (float4)(uu.s0, vv.s0, det.s0, tol.s0);
+}
+
+// the same for every (ray, parallelogram) pair (prim: triangle ids 2j, 2j + 1)
+__kernel void par_pairs(__global const float* restrict packets, int n_prim,
+                        __global const float4* restrict org, __global const float4* restrict dir, int n_rays,
+                        __global float4* restrict out, __global int* restrict any_out, __global float4* restrict raw) {
+    const int gid = get_global_id(0);
+    if (gid >= n_prim * n_rays) return;
+    const int r = gid / n_prim, j = gid - r * n_prim;
+    const float3 o = org[r].xyz, d = dir[r].xyz;
+    const float tmax = org[r].w;
+    const float dsc = fabs(d.x) + fabs(d.y) + fabs(d.z);
+    __global const float* pk = packets + (size_t)j * PAR_ROWS * GEOM_PACKET_W;
+    float t = tmax, u = 0.0f, v = 0.0f;
+    int prim = -1;
+    const bool hit = par_packet_closest(pk, o, d, dsc, &t, &u, &v, &prim);
+    out[gid] = hit ? (float4)(t, u, v, as_float(prim)) : (float4)(-1.0f, 0.0f, 0.0f, as_float(-1));
+    any_out[gid] = par_packet_any(pk, o, d, dsc, tmax) ? 1 : 0;
+    PAR_PACKET_BODY(pk, o, d, dsc)
     raw[gid] = (float4)(uu.s0, vv.s0, det.s0, tol.s0);
 }
 
@@ -72,14 +92,15 @@ def _ray_buffers(ctx, o, d, tmax):
 
 def run_pairs(device, kind, prims, o, d, tmax=3.0e38, options=()):
     """Device results for every (ray, primitive) pair, arrays of shape (n_rays, n_prims):
-    kind 'tri': t (-1 miss), u, v, prim, any, raw (uu, vv, det, tol);  kind 'sph': t, prim, any."""
+    kind 'tri' (triangles) and 'par' (parallelograms by 4 corners): t (-1 miss), u, v, prim,
+    any, raw (uu, vv, det, tol);  kind 'sph': t, prim, any."""
     import pyopencl as cl
 
     o = np.asarray(o, np.float32).reshape(-1, 3)
     d = np.asarray(d, np.float32).reshape(-1, 3)
     prims = np.asarray(prims, np.float32)
     n_rays, n_prim = len(o), len(prims)
-    packets = triangle_packets(prims) if kind == "tri" else sphere_packets(prims)
+    packets = {"tri": triangle_packets, "par": parallelogram_packets, "sph": sphere_packets}[kind](prims)
     prog = device.program(kernels.source_from_text(PAIR_KERNELS), tuple(options))
     mf = cl.mem_flags
     ctx, q = device.ctx, device.queue
@@ -91,10 +112,10 @@ def run_pairs(device, kind, prims, o, d, tmax=3.0e38, options=()):
     outb = cl.Buffer(ctx, mf.WRITE_ONLY, out.nbytes)
     anyb = cl.Buffer(ctx, mf.WRITE_ONLY, anyh.nbytes)
     gs, ls = (device.global_size(n),), (device.local_size,)
-    if kind == "tri":
+    if kind != "sph":
         raw = np.empty((n, 4), np.float32)
         rawb = cl.Buffer(ctx, mf.WRITE_ONLY, raw.nbytes)
-        cl.Kernel(prog, "tri_pairs")(q, gs, ls, pb, np.int32(n_prim), ob, db, np.int32(n_rays), outb, anyb, rawb)
+        cl.Kernel(prog, f"{kind}_pairs")(q, gs, ls, pb, np.int32(n_prim), ob, db, np.int32(n_rays), outb, anyb, rawb)
         cl.enqueue_copy(q, raw, rawb)
     else:
         cl.Kernel(prog, "sph_pairs")(q, gs, ls, pb, np.int32(n_prim), ob, db, np.int32(n_rays), outb, anyb)
@@ -103,7 +124,7 @@ def run_pairs(device, kind, prims, o, d, tmax=3.0e38, options=()):
     shape = (n_rays, n_prim)
     res = {"t": out[:, 0].reshape(shape), "prim": out[:, 3].copy().view(np.int32).reshape(shape),
            "any": anyh.reshape(shape).astype(bool)}
-    if kind == "tri":
+    if kind != "sph":
         res.update(u=out[:, 1].reshape(shape), v=out[:, 2].reshape(shape), raw=raw.reshape(shape + (4,)))
     return res
 

@@ -24,12 +24,12 @@ import numpy as np
 import pytest
 
 import kernels
-from geometry_kernels import random_unit, ref_triangles
+from geometry_kernels import random_unit, ref_triangles, run_pairs
 from service.scene import validate_scene
 from tests.scenes import scene
 from worker.bvh.build import (
     EMPTY_REF, LEAF_PAR, LEAF_SPH, LEAF_TRI, NODE_FLOATS, PAR_ROWS, SPH_ROWS, TRI_ROWS, build_bvh, closure_slack,
-    decode_leaf, parallelogram_packets,
+    decode_leaf,
 )
 from worker.geometry import PAR_CLOSURE_TOL, GeometryBuffers, RayQueries, find_parallelograms, parallelogram_mask
 from worker.scene_compile import _BOX_QUADS, _QUAD_TRIS, compile_scene
@@ -38,30 +38,6 @@ ROOT = Path(__file__).resolve().parents[1]
 TRI_TOL = 1.5e-7  # kernels/geometry/triangle_intersector_moeller.cl
 NO_HIT = np.iinfo(np.int32).min
 
-PAR_KERNELS = r"""
-#include "geometry/scene_intersect.cl"
-
-// every (ray, parallelogram) pair: closest (t, u, v, prim) and any-hit flag, plus the raw
-// unnormalised uu, vv, det (made positive) of lane 0 and the tolerance
-__kernel void par_pairs(__global const float* restrict packets, int n_prim,
-                        __global const float4* restrict org, __global const float4* restrict dir, int n_rays,
-                        __global float4* restrict out, __global int* restrict any_out, __global float4* restrict raw) {
-    const int gid = get_global_id(0);
-    if (gid >= n_prim * n_rays) return;
-    const int r = gid / n_prim, j = gid - r * n_prim;
-    const float3 o = org[r].xyz, d = dir[r].xyz;
-    const float tmax = org[r].w;
-    const float dsc = fabs(d.x) + fabs(d.y) + fabs(d.z);
-    __global const float* pk = packets + (size_t)j * PAR_ROWS * GEOM_PACKET_W;
-    float t = tmax, u = 0.0f, v = 0.0f;
-    int prim = -1;
-    const bool hit = par_packet_closest(pk, o, d, dsc, &t, &u, &v, &prim);
-    out[gid] = hit ? (float4)(t, u, v, as_float(prim)) : (float4)(-1.0f, 0.0f, 0.0f, as_float(-1));
-    any_out[gid] = par_packet_any(pk, o, d, dsc, tmax) ? 1 : 0;
-    PAR_PACKET_BODY(pk, o, d, dsc)
-    raw[gid] = (float4)(uu.s0, vv.s0, det.s0, tol.s0);
-}
-"""
 
 
 @pytest.fixture(scope="module")
@@ -72,35 +48,8 @@ def dev():
 
 
 def run_par_pairs(device, corners, o, d, tmax=3.0e38, options=()):
-    """Device results for every (ray, parallelogram) pair, (n_rays, n_par) arrays:
-    t (-1 miss), u, v, prim (triangle ids 2j, 2j + 1), any, raw (uu, vv, det, tol)."""
-    import pyopencl as cl
-
-    o = np.asarray(o, np.float32).reshape(-1, 3)
-    d = np.asarray(d, np.float32).reshape(-1, 3)
-    n_rays, n_prim = len(o), len(corners)
-    prog = device.program(kernels.source_from_text(PAR_KERNELS), tuple(options))
-    mf = cl.mem_flags
-    ctx, q = device.ctx, device.queue
-    org = np.zeros((n_rays, 4), np.float32)
-    org[:, :3] = o
-    org[:, 3] = tmax
-    dirs = np.zeros((n_rays, 4), np.float32)
-    dirs[:, :3] = d
-    pb = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=parallelogram_packets(corners))
-    ob = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=org)
-    db = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=dirs)
-    n = n_rays * n_prim
-    out, anyh, raw = np.empty((n, 4), np.float32), np.empty(n, np.int32), np.empty((n, 4), np.float32)
-    outb, anyb, rawb = (cl.Buffer(ctx, mf.WRITE_ONLY, a.nbytes) for a in (out, anyh, raw))
-    cl.Kernel(prog, "par_pairs")(q, (device.global_size(n),), (device.local_size,), pb, np.int32(n_prim), ob, db,
-                                 np.int32(n_rays), outb, anyb, rawb)
-    for host, buf in ((out, outb), (anyh, anyb), (raw, rawb)):
-        cl.enqueue_copy(q, host, buf)
-    shape = (n_rays, n_prim)
-    return {"t": out[:, 0].reshape(shape), "u": out[:, 1].reshape(shape), "v": out[:, 2].reshape(shape),
-            "prim": out[:, 3].copy().view(np.int32).reshape(shape), "any": anyh.reshape(shape).astype(bool),
-            "raw": raw.reshape(shape + (4,))}
+    """Device results for every (ray, parallelogram) pair (see `run_pairs`)."""
+    return run_pairs(device, "par", corners, o, d, tmax, options)
 
 
 def ref_parallelograms(o, d, corners):

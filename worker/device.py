@@ -88,7 +88,9 @@ class KernelLauncher:
         self.first_out = len(head) + n_varying + len(tail)
         self._outs: list | None = None
 
-    def launch(self, device: "Device", n_items: int, varying, outs: list) -> None:
+    def launch(self, device: "Device", n_items: int, varying, outs: list, global_size: int = 0, local_size: int = 0) -> None:
+        """Set the per-launch arguments and enqueue; global/local size 0: n_items rounded up
+        to the device's local size, and that local size."""
         import numpy as np
         import pyopencl as cl
 
@@ -98,7 +100,8 @@ class KernelLauncher:
             for i, a in enumerate(outs):
                 self.kernel.set_arg(self.first_out + i, a)
             self._outs = list(outs)
-        cl.enqueue_nd_range_kernel(device.queue, self.kernel, (device.global_size(n_items),), (device.local_size,))
+        gs = (global_size or device.global_size(n_items),)
+        cl.enqueue_nd_range_kernel(device.queue, self.kernel, gs, (local_size or device.local_size,))
 
 
 _default: Device | None = None

@@ -22,6 +22,14 @@ typedef struct {
     float inv_h;
 } Camera;
 
+// The camera and tile-pass arguments that every integrator kernel takes after the
+// scene's (host side: worker/integrators/*.py pass them in this order).
+#define CAMERA_TILE_PARAMS                                                     \
+    float4 cam_origin, float4 cam_right, float4 cam_up, float4 cam_forward,    \
+    int film_w, int film_h,                                                    \
+    int tile_x0, int tile_y0, int tile_w, int tile_h,                          \
+    int sample0, int n_samples
+
 inline Camera camera_make(float4 origin, float4 right, float4 up, float4 forward, int w, int h) {
     Camera c;
     c.origin = origin.xyz; c.right = right.xyz; c.up = up.xyz; c.forward = forward.xyz;

@@ -131,6 +131,21 @@ inline void bvh_prefetch(__global const float* restrict nodes, __global const fl
 // Ordered traversal. any == 0: closest hit with 0 < t < tmax; on a hit fills
 // *hit and returns true, on a miss *hit is untouched. any == 1: returns at the
 // first hit with 0 < t < tmax (hit unused). `any` is a constant at each call.
+// Any-hit test of a leaf's npk packets of one kind: returns true from the
+// enclosing traversal on the first hit with t < tmax (a macro so that both
+// traversals get the same straight-line code).
+#define BVH_LEAF_ANY_HIT(pk, npk, kind, R, tmax)                                      \
+    if ((kind) == LEAF_TRI) {                                                         \
+        for (int i = 0; i < (npk); ++i, (pk) += TRI_ROWS * GEOM_PACKET_W)             \
+            if (tri_packet_any((pk), (R).o, (R).d, (R).dsc, (tmax))) return true;     \
+    } else if ((kind) == LEAF_PAR) {                                                  \
+        for (int i = 0; i < (npk); ++i, (pk) += PAR_ROWS * GEOM_PACKET_W)             \
+            if (par_packet_any((pk), (R).o, (R).d, (R).dsc, (tmax))) return true;     \
+    } else {                                                                          \
+        for (int i = 0; i < (npk); ++i, (pk) += SPH_ROWS * GEOM_PACKET_W)             \
+            if (sph_packet_any((pk), (R).o, (R).d, (R).a, (R).inva, (tmax))) return true; \
+    }
+
 inline bool bvh_trace(__global const float* restrict nodes, __global const float* restrict prims, int root,
                       float3 o, float3 d, float tmax, Hit* hit, const int any) {
     if (root == BVH_EMPTY_REF || !(tmax > 0.0f)) return false;
@@ -208,16 +223,7 @@ inline bool bvh_trace(__global const float* restrict nodes, __global const float
             const int kind = LEAF_KIND(code);
             __global const float* restrict pk = LEAF_PRIMS(prims, code);
             if (any) {
-                if (kind == LEAF_TRI) {
-                    for (int i = 0; i < npk; ++i, pk += TRI_ROWS * GEOM_PACKET_W)
-                        if (tri_packet_any(pk, R.o, R.d, R.dsc, tmax)) return true;
-                } else if (kind == LEAF_PAR) {
-                    for (int i = 0; i < npk; ++i, pk += PAR_ROWS * GEOM_PACKET_W)
-                        if (par_packet_any(pk, R.o, R.d, R.dsc, tmax)) return true;
-                } else {
-                    for (int i = 0; i < npk; ++i, pk += SPH_ROWS * GEOM_PACKET_W)
-                        if (sph_packet_any(pk, R.o, R.d, R.a, R.inva, tmax)) return true;
-                }
+                BVH_LEAF_ANY_HIT(pk, npk, kind, R, tmax)
             } else if (kind == LEAF_TRI) {
                 for (int i = 0; i < npk; ++i, pk += TRI_ROWS * GEOM_PACKET_W)
                     found |= tri_packet_closest(pk, R.o, R.d, R.dsc, &tcur, &hu, &hv, &prim);
@@ -319,16 +325,7 @@ inline bool bvh_occluded(__global const float* restrict nodes, __global const fl
             const int npk = LEAF_PACKETS(code);
             const int kind = LEAF_KIND(code);
             __global const float* restrict pk = LEAF_PRIMS(prims, code);
-            if (kind == LEAF_TRI) {
-                for (int i = 0; i < npk; ++i, pk += TRI_ROWS * GEOM_PACKET_W)
-                    if (tri_packet_any(pk, R.o, R.d, R.dsc, tmax)) return true;
-            } else if (kind == LEAF_PAR) {
-                for (int i = 0; i < npk; ++i, pk += PAR_ROWS * GEOM_PACKET_W)
-                    if (par_packet_any(pk, R.o, R.d, R.dsc, tmax)) return true;
-            } else {
-                for (int i = 0; i < npk; ++i, pk += SPH_ROWS * GEOM_PACKET_W)
-                    if (sph_packet_any(pk, R.o, R.d, R.a, R.inva, tmax)) return true;
-            }
+            BVH_LEAF_ANY_HIT(pk, npk, kind, R, tmax)
         }
         if (sp == 0) return false;
         ref = st_ref[--sp];

@@ -40,27 +40,7 @@
 #define PAR_IDB_ROW 11
 
 #define PAR_PACKET_BODY(pk, o, d, dsc)                                                   \
-    const PKF e1x = PK_LOAD(pk, 3), e1y = PK_LOAD(pk, 4), e1z = PK_LOAD(pk, 5);         \
-    const PKF e2x = PK_LOAD(pk, 6), e2y = PK_LOAD(pk, 7), e2z = PK_LOAD(pk, 8);         \
-    const PKF px = (d).y * e2z - (d).z * e2y;                                             \
-    const PKF py = (d).z * e2x - (d).x * e2z;                                             \
-    const PKF pz = (d).x * e2y - (d).y * e2x;                                             \
-    PKF det = e1x * px + e1y * py + e1z * pz;                                             \
-    const PKF sx = (o).x - PK_LOAD(pk, 0);                                                \
-    const PKF sy = (o).y - PK_LOAD(pk, 1);                                                \
-    const PKF sz = (o).z - PK_LOAD(pk, 2);                                                \
-    PKF uu = sx * px + sy * py + sz * pz;                                                 \
-    const PKF qx = sy * e1z - sz * e1y;                                                   \
-    const PKF qy = sz * e1x - sx * e1z;                                                   \
-    const PKF qz = sx * e1y - sy * e1x;                                                   \
-    PKF vv = (d).x * qx + (d).y * qy + (d).z * qz;                                        \
-    PKF tt = e2x * qx + e2y * qy + e2z * qz;                                              \
-    const PKI sgn = PK_AS_I(det) & (PKI)(BVH_EMPTY_REF);                                  \
-    det = PK_AS_F(PK_AS_I(det) ^ sgn);                                                    \
-    uu = PK_AS_F(PK_AS_I(uu) ^ sgn);                                                      \
-    vv = PK_AS_F(PK_AS_I(vv) ^ sgn);                                                      \
-    tt = PK_AS_F(PK_AS_I(tt) ^ sgn);                                                      \
-    const PKF esc = pk_abs(e1x) + pk_abs(e1y) + pk_abs(e1z) + pk_abs(e2x) + pk_abs(e2y) + pk_abs(e2z); \
+    MT_PACKET_FRONT(pk, o, d)                                                             \
     const PKF tolk = TRI_TOL * esc + PK_LOAD(pk, PAR_DK_ROW);                             \
     const PKF tol = ((dsc) * tolk) * (pk_abs(sx) + pk_abs(sy) + pk_abs(sz) + esc);        \
     const PKF dtol = det + tol;                                                           \

@@ -2,16 +2,21 @@
 // rays: origin.xyz + tmax in org[i].w, direction.xyz in dir[i].
 #include "geometry/scene_intersect.cl"
 
-__kernel void trace_closest(GEOMETRY_PARAMS, __global const float4* restrict org, __global const float4* restrict dir,
-                            int n, __global float4* restrict out) {
-    const int i = get_global_id(0);
-    if (i >= n) return;
-    GEOMETRY_INIT(g);
+inline Ray trace_rays_load(__global const float4* restrict org, __global const float4* restrict dir, int i) {
     const float4 a = org[i];
     Ray r;
     r.o = a.xyz;
     r.d = dir[i].xyz;
     r.tmax = a.w;
+    return r;
+}
+
+__kernel void trace_closest(GEOMETRY_PARAMS, __global const float4* restrict org, __global const float4* restrict dir,
+                            int n, __global float4* restrict out) {
+    const int i = get_global_id(0);
+    if (i >= n) return;
+    GEOMETRY_INIT(g);
+    Ray r = trace_rays_load(org, dir, i);
     Hit h;
     h.t = -1.0f;
     h.u = 0.0f;
@@ -27,10 +32,6 @@ __kernel void trace_occluded(GEOMETRY_PARAMS, __global const float4* restrict or
     const int i = get_global_id(0);
     if (i >= n) return;
     GEOMETRY_INIT(g);
-    const float4 a = org[i];
-    Ray r;
-    r.o = a.xyz;
-    r.d = dir[i].xyz;
-    r.tmax = a.w;
+    Ray r = trace_rays_load(org, dir, i);
     out[i] = scene_occluded(&g, &r) ? 1 : 0;
 }

@@ -29,9 +29,10 @@
 #endif
 #define TRI_DET_EPS 1.5e-7f
 
-// Shared front half: unnormalised barycentrics, det made positive, the edge
-// tests and t > 0. Leaves `ok` (lanes that hit at some t > 0), tt, uu, vv, det.
-#define TRI_PACKET_BODY(pk, o, d, dsc)                                                   \
+// Möller–Trumbore on rows p0, e1, e2 of a packet (triangles and parallelograms):
+// unnormalised barycentrics uu, vv and distance tt, made positive with det; esc,
+// the edges' size, scales the tolerances.
+#define MT_PACKET_FRONT(pk, o, d)                                                        \
     const PKF e1x = PK_LOAD(pk, 3), e1y = PK_LOAD(pk, 4), e1z = PK_LOAD(pk, 5);         \
     const PKF e2x = PK_LOAD(pk, 6), e2y = PK_LOAD(pk, 7), e2z = PK_LOAD(pk, 8);         \
     const PKF px = (d).y * e2z - (d).z * e2y;                                             \
@@ -52,7 +53,12 @@
     uu = PK_AS_F(PK_AS_I(uu) ^ sgn);                                                      \
     vv = PK_AS_F(PK_AS_I(vv) ^ sgn);                                                      \
     tt = PK_AS_F(PK_AS_I(tt) ^ sgn);                                                      \
-    const PKF esc = pk_abs(e1x) + pk_abs(e1y) + pk_abs(e1z) + pk_abs(e2x) + pk_abs(e2y) + pk_abs(e2z); \
+    const PKF esc = pk_abs(e1x) + pk_abs(e1y) + pk_abs(e1z) + pk_abs(e2x) + pk_abs(e2y) + pk_abs(e2z);
+
+// Shared front half: unnormalised barycentrics, det made positive, the edge
+// tests and t > 0. Leaves `ok` (lanes that hit at some t > 0), tt, uu, vv, det.
+#define TRI_PACKET_BODY(pk, o, d, dsc)                                                   \
+    MT_PACKET_FRONT(pk, o, d)                                                             \
     const PKF tol = ((dsc) * TRI_TOL) * esc * (pk_abs(sx) + pk_abs(sy) + pk_abs(sz) + esc); \
     PKI ok = (uu >= -tol) & (vv >= -tol) & (uu + vv <= det + tol) &                       \
              (det > ((dsc) * TRI_DET_EPS) * esc * esc) & (tt > 0.0f);

@@ -120,10 +120,7 @@ inline void shadow_trace(ShadowQueue* q, const SceneGeometry* geo, int packet_mo
 __kernel void path_trace(
     GEOMETRY_PARAMS,
     SCENE_DATA_PARAMS,
-    float4 cam_origin, float4 cam_right, float4 cam_up, float4 cam_forward,
-    int film_w, int film_h,
-    int tile_x0, int tile_y0, int tile_w, int tile_h,
-    int sample0, int n_samples,
+    CAMERA_TILE_PARAMS,
     uint seed, uint sampler_kind, int max_depth, int rr_depth,
     int rounds, int packet_mode,
     __global float4* restrict out_radiance,   // rgb, coverage

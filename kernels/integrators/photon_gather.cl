@@ -78,10 +78,7 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
 __kernel void photon_gather(
     GEOMETRY_PARAMS,
     SCENE_DATA_PARAMS,
-    float4 cam_origin, float4 cam_right, float4 cam_up, float4 cam_forward,
-    int film_w, int film_h,
-    int tile_x0, int tile_y0, int tile_w, int tile_h,
-    int sample0, int n_samples,
+    CAMERA_TILE_PARAMS,
     uint seed, int max_depth, int use_nee,
     __global const float4* restrict ph_pos,
     __global const float4* restrict ph_dir,

@@ -115,10 +115,7 @@ inline float3 surface_radiance(const SceneGeometry* geo, const SceneData* sd, co
 __kernel void volume_render(
     GEOMETRY_PARAMS,
     SCENE_DATA_PARAMS,
-    float4 cam_origin, float4 cam_right, float4 cam_up, float4 cam_forward,
-    int film_w, int film_h,
-    int tile_x0, int tile_y0, int tile_w, int tile_h,
-    int sample0, int n_samples,
+    CAMERA_TILE_PARAMS,
     uint seed, int jitter,
     __global const float* restrict grid_data, int4 grid_dims,
     float4 w2v0, float4 w2v1, float4 w2v2,        // world -> voxel-centre coordinates, rows of [A | b]

@@ -69,7 +69,7 @@ class PathTracer:
             np.int32(ROUNDS),
             np.int32(self.packet_mode),
         ]
-        self.launcher = _SizedLauncher(self.kernel, self.fixed_args, 6, self.settings_args)
+        self.launcher = KernelLauncher(self.kernel, self.fixed_args, 6, self.settings_args)
 
     def launch(self, tile: Tile, sample0: int, n_samples: int, out: SampleBuffers) -> None:
         n = tile.pixels * n_samples
@@ -82,18 +82,3 @@ class PathTracer:
             self.device, n, (tile.x0, tile.y0, tile.width, tile.height, sample0, n_samples), out.args,
             gsize, LOCAL_SIZE,
         )
-
-
-class _SizedLauncher(KernelLauncher):
-    """KernelLauncher with this kernel's own global and local sizes."""
-
-    def launch(self, device: Device, n_items: int, varying, outs: list, global_size: int = 0, local_size: int = 0) -> None:
-        import pyopencl as cl
-
-        for i, v in enumerate(varying):
-            self.kernel.set_arg(self.first_varying + i, np.int32(v))
-        if self._outs is None or any(a is not b for a, b in zip(self._outs, outs)):
-            for i, a in enumerate(outs):
-                self.kernel.set_arg(self.first_out + i, a)
-            self._outs = list(outs)
-        cl.enqueue_nd_range_kernel(device.queue, self.kernel, (global_size,), (local_size,))
