@@ -1853,15 +1853,24 @@ components:
           - 0.5
           - 0.5
           - 0.5
-          description: diffuse reflectance
-          maxItems: 3
-          minItems: 3
-          prefixItems:
-          - type: number
-          - type: number
-          - type: number
+          description: diffuse reflectance, or a texture
+          oneOf:
+          - maxItems: 3
+            minItems: 3
+            prefixItems:
+            - type: number
+            - type: number
+            - type: number
+            type: array
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
           title: Kd
-          type: array
         ks:
           default:
           - 0.04
@@ -2096,6 +2105,79 @@ components:
       - fov
       title: Camera
       type: object
+    CheckerTexture:
+      additionalProperties: false
+      properties:
+        type:
+          const: checkerboard
+          default: checkerboard
+          title: Type
+          type: string
+        color0:
+          default:
+          - 0.8
+          - 0.8
+          - 0.8
+          maxItems: 3
+          minItems: 3
+          prefixItems:
+          - type: number
+          - type: number
+          - type: number
+          title: Color0
+          type: array
+        color1:
+          default:
+          - 0.2
+          - 0.2
+          - 0.2
+          maxItems: 3
+          minItems: 3
+          prefixItems:
+          - type: number
+          - type: number
+          - type: number
+          title: Color1
+          type: array
+        checks:
+          default:
+          - 8
+          - 8
+          maxItems: 2
+          minItems: 2
+          prefixItems:
+          - maximum: 1000000
+            minimum: 1
+            type: integer
+          - maximum: 1000000
+            minimum: 1
+            type: integer
+          title: Checks
+          type: array
+        scale:
+          default:
+          - 1.0
+          - 1.0
+          maxItems: 2
+          minItems: 2
+          prefixItems:
+          - exclusiveMinimum: 0.0
+            maximum: 1000000.0
+            type: number
+          - exclusiveMinimum: 0.0
+            maximum: 1000000.0
+            type: number
+          title: Scale
+          type: array
+        filter:
+          default: nearest
+          enum:
+          - bilinear
+          - nearest
+          title: Filter
+          type: string
+      title: CheckerTexture
+      type: object
     ColormapTransfer:
       additionalProperties: false
       properties:
@@ -2261,15 +2343,24 @@ components:
           - 0.5
           - 0.5
           - 0.5
-          description: linear-RGB albedo
-          maxItems: 3
-          minItems: 3
-          prefixItems:
-          - type: number
-          - type: number
-          - type: number
+          description: linear-RGB albedo, or a texture
+          oneOf:
+          - maxItems: 3
+            minItems: 3
+            prefixItems:
+            - type: number
+            - type: number
+            - type: number
+            type: array
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
           title: Reflectance
-          type: array
         two_sided:
           default: true
           title: Two Sided
@@ -2370,6 +2461,75 @@ components:
           title: Radius
           type: number
       title: GaussianFilter
+      type: object
+    ImageTexture:
+      additionalProperties: false
+      properties:
+        type:
+          const: image
+          default: image
+          title: Type
+          type: string
+        file:
+          anyOf:
+          - maxLength: 4096
+            type: string
+          - type: 'null'
+          default: null
+          description: image path, relative to the scene file
+          title: File
+        asset:
+          anyOf:
+          - type: string
+          - type: 'null'
+          default: null
+          description: sha256 of an uploaded image asset
+          title: Asset
+        format:
+          anyOf:
+          - enum:
+            - png
+            - jpg
+            - jpeg
+            - tif
+            - tiff
+            - exr
+            type: string
+          - type: 'null'
+          default: null
+          description: file format of `file` or `asset` (from the file name when omitted)
+          title: Format
+        colorspace:
+          default: auto
+          enum:
+          - auto
+          - srgb
+          - linear
+          title: Colorspace
+          type: string
+        scale:
+          default:
+          - 1.0
+          - 1.0
+          maxItems: 2
+          minItems: 2
+          prefixItems:
+          - exclusiveMinimum: 0.0
+            maximum: 1000000.0
+            type: number
+          - exclusiveMinimum: 0.0
+            maximum: 1000000.0
+            type: number
+          title: Scale
+          type: array
+        filter:
+          default: bilinear
+          enum:
+          - bilinear
+          - nearest
+          title: Filter
+          type: string
+      title: ImageTexture
       type: object
     Matrix:
       additionalProperties: false
@@ -2531,6 +2691,20 @@ components:
           default: null
           description: per-vertex normals (smooth shading)
           title: Normals
+        uvs:
+          anyOf:
+          - items:
+              maxItems: 2
+              minItems: 2
+              prefixItems:
+              - type: number
+              - type: number
+              type: array
+            type: array
+          - type: 'null'
+          default: null
+          description: per-vertex texture coordinates (u, v)
+          title: Uvs
         file:
           anyOf:
           - maxLength: 4096

@@ -200,31 +200,39 @@ def apply_overrides(data: dict, spp: int | None = None) -> dict:
     return data
 
 
+def _read_named_file(base_dir: Path, name: str, where: str) -> bytes:
+    """The bytes of a file a scene names (relative to the scene file), or a SceneError naming the field."""
+    path = Path(name) if Path(name).is_absolute() else Path(base_dir) / name
+    try:
+        return path.read_bytes()
+    except OSError as e:
+        from .scene import SceneError
+
+        raise SceneError([f"{where}: cannot read {path}: {e.strerror}"]) from None
+
+
 def prepare_scene(data: dict, base_dir: Path, client: FarmClient, limits: Limits) -> dict:
-    """Validate locally, upload the mesh files the scene names by path, and name them by hash instead."""
+    """Validate locally, upload the mesh, texture and volume files the scene names by path, and name them by hash instead."""
     scene = validate_scene(data, limits)  # SceneError with field-naming messages
     data = copy.deepcopy(data)
     for i, name in scene.file_refs():
-        path = Path(name) if Path(name).is_absolute() else Path(base_dir) / name
-        try:
-            blob = path.read_bytes()
-        except OSError as e:
-            from .scene import SceneError
-
-            raise SceneError([f"shapes[{i}].file: cannot read {path}: {e.strerror}"]) from None
+        blob = _read_named_file(base_dir, name, f"shapes[{i}].file")
         shape = data["shapes"][i]
         shape.pop("file", None)
         shape["asset"] = client.upload_asset(blob)
         shape["format"] = scene.shapes[i].format
+    formats = {w: t.format for w, _, t in scene.textures()}
+    for where, keys, name in scene.texture_file_refs():
+        blob = _read_named_file(base_dir, name, f"{where}.file")
+        texture = data
+        for k in keys:
+            texture = texture[k]
+        texture.pop("file", None)
+        texture["asset"] = client.upload_asset(blob)
+        texture["format"] = formats[where]
     name = scene.volume_file_ref()
     if name is not None:
-        path = Path(name) if Path(name).is_absolute() else Path(base_dir) / name
-        try:
-            blob = path.read_bytes()
-        except OSError as e:
-            from .scene import SceneError
-
-            raise SceneError([f"volume.file: cannot read {path}: {e.strerror}"]) from None
+        blob = _read_named_file(base_dir, name, "volume.file")
         data["volume"].pop("file", None)
         data["volume"]["asset"] = client.upload_asset(blob)
         data["volume"]["format"] = scene.volume.format

@@ -28,12 +28,26 @@ def clfarm(*args, env=None, timeout=120, **kw) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=timeout, cwd=kw.get("cwd", REPO))
 
 
+def write_texture(path) -> None:
+    import numpy as np
+    import OpenImageIO as oiio
+
+    out = oiio.ImageOutput.create(str(path))
+    out.open(str(path), oiio.ImageSpec(4, 4, 3, oiio.UINT8))
+    out.write_image(np.arange(48, dtype=np.uint8).reshape(4, 4, 3) * 5)
+    out.close()
+
+
 @pytest.fixture
 def scene_file(tmp_path):
+    """A scene that names a mesh file and a texture image by path (the CLI uploads both)."""
     scene = tiny_scene(width=32, height=32, spp=8, seed=9)
     scene["shapes"].append({"type": "mesh", "file": "meshes/tri.obj", "material": "red"})
+    scene["shapes"][1]["material"] = {"type": "diffuse", "reflectance": {"type": "image", "file": "textures/floor.png", "scale": [4, 4]}}
     (tmp_path / "meshes").mkdir()
     (tmp_path / "meshes" / "tri.obj").write_text(TRI_OBJ)
+    (tmp_path / "textures").mkdir()
+    write_texture(tmp_path / "textures" / "floor.png")
     path = tmp_path / "scene.json"
     path.write_text(json.dumps(scene))
     return path

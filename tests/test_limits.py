@@ -1,6 +1,7 @@
 """Every limit an operator configures holds through the HTTP API, and each refusal is a
 clear 4xx that names the limit: resolution, spp, spheres, triangles (inline and in
-uploaded mesh assets), volume voxels (uploaded grids and raw dims), upload size, scene
+uploaded mesh assets), volume voxels (uploaded grids and raw dims), texture texels
+(uploaded images, counted from their headers), upload size, scene
 size, and jobs queued per client. Nothing refused is stored or queued; a value at the
 limit is accepted. Real redis-server and uvicorn, limits set as CLFARM_* variables.
 """
@@ -24,6 +25,7 @@ LIMITS = {
     "CLFARM_LIMIT_MAX_SPHERES": "3",
     "CLFARM_LIMIT_MAX_TRIANGLES": "10",
     "CLFARM_LIMIT_MAX_VOLUME_VOXELS": "1000",
+    "CLFARM_LIMIT_MAX_TEXTURE_TEXELS": "100",
     "CLFARM_MAX_QUEUED_JOBS_PER_CLIENT": "3",
 }
 MAX_UPLOAD, MAX_SCENE = 4096, 16384
@@ -140,6 +142,37 @@ def test_volume_voxels(http):
             "volume.dims", "max_volume_voxels=1000")
     ok = upload(http, npy((10, 10, 10)))
     accepted(http, scene(spheres=0, volume={"asset": ok, "format": "npy"}))
+
+
+def png(width: int, height: int) -> bytes:
+    import OpenImageIO as oiio
+
+    from service.imagefiles import image_bytes
+
+    def write(path):
+        out = oiio.ImageOutput.create(path)
+        out.open(path, oiio.ImageSpec(width, height, 3, oiio.UINT8))
+        out.write_image(np.full((height, width, 3), 128, np.uint8))
+        out.close()
+
+    return image_bytes(write, ".png")
+
+
+def test_texture_texels(http):
+    def textured(*shas):
+        return scene(spheres=0, shapes=[
+            {"type": "rectangle", "material": {"type": "diffuse", "reflectance": {"type": "image", "asset": sha, "format": "png"}}}
+            for sha in shas])
+
+    big = upload(http, png(11, 10))
+    errors = refused(http, textured(big), 422, "max_texture_texels=100")
+    assert any(e.startswith("materials: the textures' 110 texels exceed") for e in errors), errors
+    a, b = upload(http, png(10, 6)), upload(http, png(8, 6))
+    refused(http, textured(a, b), 422, "108 texels exceed the limit max_texture_texels=100")  # all textures count
+    accepted(http, textured(a, a))  # once each: materials share an image
+    refused(http, textured(upload(http, b"not an image")), 422, "shapes[0].material.reflectance.asset: not a readable image")
+    ok = upload(http, png(10, 10))
+    accepted(http, textured(ok))
 
 
 def test_upload_size(http):

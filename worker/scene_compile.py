@@ -24,10 +24,11 @@ from service.scene.shapes import Box, Mesh, Quad, Rectangle, Sphere
 from service.scene.transforms import transform_normals, transform_points
 
 from .assets import AssetSource
+from .texture_atlas import TextureAtlas
 from .geometry import find_parallelograms
 
 LIGHT_TRIANGLE, LIGHT_SPHERE, LIGHT_POINT, LIGHT_ENVIRONMENT = 0, 1, 2, 3
-PRIM_FLAG_EMIT_TWO_SIDED, PRIM_FLAG_FLIPPED = 1, 2
+PRIM_FLAG_EMIT_TWO_SIDED, PRIM_FLAG_FLIPPED, PRIM_FLAG_TEXTURED = 1, 2, 4
 MAT_FLAG_TWO_SIDED = 1
 
 _BOX_QUADS = np.array(
@@ -43,6 +44,7 @@ _BOX_QUADS = np.array(
 )  # each face counter-clockwise seen from outside
 _RECT = np.array([(-1, -1, 0), (1, -1, 0), (1, 1, 0), (-1, 1, 0)], dtype=np.float64)
 _QUAD_TRIS = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.int64)
+_QUAD_UVS = np.array([(0, 0), (1, 0), (1, 1), (0, 1)], dtype=np.float64)[_QUAD_TRIS]  # (u, v) of the corners in order
 
 
 @dataclass
@@ -58,6 +60,8 @@ class CompiledScene:
     light_cdf: np.ndarray      # (l,) float32: inclusive cumulative selection probability
     light_table: np.ndarray    # (l, 2) float32: alias table (keep probability, alias index as int bits)
     tri_ng: np.ndarray         # (n, 4) float32: unit geometric normal, w = 1 where shading normals exist
+    tri_uvs: np.ndarray        # (n, 3, 2) float32: texture coordinates of the vertices
+    textures: TextureAtlas     # texels and tex_info (kernels/textures/texture_lookup.cl)
     lane_tables: np.ndarray    # (LANE_TABLE_ROWS, LANE_TABLE_W) float32: lights and materials by field
     env_light: int             # index in lights, or -1
     camera: dict = field(default_factory=dict)
@@ -71,16 +75,21 @@ class CompiledScene:
         return int(self.lights.shape[0])
 
 
+def _rgb_or_texture(value) -> tuple:
+    """An RGB field's record value: a texture's is the texture's business (p1 holds its index)."""
+    return value if isinstance(value, tuple) else (0.0, 0.0, 0.0)
+
+
 def material_record(m) -> np.ndarray:
     rec = np.zeros((4, 4), np.float32)
     rec[0, 0] = MATERIAL_CODES[m.type]
     if isinstance(m, Diffuse):
         rec[0, 1] = MAT_FLAG_TWO_SIDED if m.two_sided else 0
-        rec[1, :3] = m.reflectance
+        rec[1, :3] = _rgb_or_texture(m.reflectance)
     elif isinstance(m, BlinnPhong):
         rec[0, 1] = MAT_FLAG_TWO_SIDED if m.two_sided else 0
         rec[0, 2] = m.exponent
-        rec[1, :3] = m.kd
+        rec[1, :3] = _rgb_or_texture(m.kd)
         rec[2, :3] = m.ks
     elif isinstance(m, Mirror):
         rec[0, 1] = MAT_FLAG_TWO_SIDED
@@ -205,57 +214,73 @@ def luminance(rgb) -> float:
     return 0.2126 * rgb[0] + 0.7152 * rgb[1] + 0.0722 * rgb[2]
 
 
-def _shape_triangles(shape, assets: AssetSource) -> tuple[np.ndarray, np.ndarray | None]:
-    """(n, 3, 3) object-space triangles and optional (n, 3, 3) vertex normals."""
+def _shape_triangles(shape, assets: AssetSource) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """(n, 3, 3) object-space triangles, optional (n, 3, 3) vertex normals, (n, 3, 2) vertex (u, v)."""
     if isinstance(shape, Mesh):
         if shape.vertices is not None:
             v = np.asarray(shape.vertices, np.float64)
             f = np.asarray(shape.indices, np.int64)
             n = np.asarray(shape.normals, np.float64) if shape.normals is not None else None
+            uv = np.asarray(shape.uvs, np.float64) if shape.uvs is not None else None
         else:
             data = assets.file_bytes(shape.file) if shape.file else assets.asset_bytes(shape.asset)
             mesh = load_mesh(data, shape.format)
-            v, f, n = mesh.vertices, mesh.faces, mesh.normals
-        return v[f], (n[f] if n is not None else None)
+            v, f, n, uv = mesh.vertices, mesh.faces, mesh.normals, mesh.uvs
+        uvs = uv[f] if uv is not None else np.zeros((len(f), 3, 2))
+        return v[f], (n[f] if n is not None else None), uvs
     if isinstance(shape, Rectangle):
-        return _RECT[_QUAD_TRIS], None
+        return _RECT[_QUAD_TRIS], None, _QUAD_UVS
     if isinstance(shape, Quad):
-        return np.asarray(shape.vertices, np.float64)[_QUAD_TRIS], None
+        return np.asarray(shape.vertices, np.float64)[_QUAD_TRIS], None, _QUAD_UVS
     if isinstance(shape, Box):
         lo, hi = np.asarray(shape.min), np.asarray(shape.max)
         corners = lo + _BOX_QUADS * (hi - lo)
-        return corners[:, _QUAD_TRIS].reshape(-1, 3, 3), None
+        return corners[:, _QUAD_TRIS].reshape(-1, 3, 3), None, np.tile(_QUAD_UVS, (len(_BOX_QUADS), 1, 1))
     raise TypeError(type(shape))
 
 
-def compile_scene(scene: Scene, assets: AssetSource | None = None) -> CompiledScene:
+def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_texels: int | None = None) -> CompiledScene:
     assets = assets or AssetSource()
+    if max_texture_texels is None:
+        from service.settings import get_settings
+
+        max_texture_texels = get_settings().limits.max_texture_texels
     # -- materials: named ones first, then the implicit default, then inline ones --------
     records: list[np.ndarray] = []
+    textured: list[bool] = []
     named: dict[str, int] = {}
-    for name, m in scene.materials.items():
-        named[name] = len(records)
-        records.append(material_record(m))
+    atlas = TextureAtlas()
 
-    def material_index(shape) -> int:
+    def add_record(m, where: str) -> int:
+        rec = material_record(m)
+        textures = m.textures() if hasattr(m, "textures") else {}
+        for field_name, texture in textures.items():  # at most one: reflectance or kd
+            rec[0, 3] = 1 + atlas.add(texture, assets, max_texture_texels, f"{where}.{field_name}")
+        records.append(rec)
+        textured.append(bool(textures))
+        return len(records) - 1
+
+    for name, m in scene.materials.items():
+        named[name] = add_record(m, f"materials.{name}")
+
+    def material_index(shape, si: int) -> int:
         m = shape.material
         if isinstance(m, str):
             if m not in named:  # only "default" can be missing (validated)
-                named[m] = len(records)
-                records.append(material_record(Diffuse()))
+                named[m] = add_record(Diffuse(), "materials.default")
             return named[m]
-        records.append(material_record(m))
-        return len(records) - 1
+        return add_record(m, f"shapes[{si}].material")
 
-    tri_chunks, nrm_chunks, info_chunks, owner_chunks = [], [], [], []
+    tri_chunks, nrm_chunks, uv_chunks, info_chunks, owner_chunks = [], [], [], [], []
     pair_chunks: list[np.ndarray] = []   # candidate parallelograms: each quad's two triangles
     n_tris = 0
     spheres, sphere_info = [], []
     emissions: list[tuple[float, float, float]] = []
     for si, shape in enumerate(scene.shapes):
-        mat = material_index(shape)
+        mat = material_index(shape, si)
         emission = -1
         flags = PRIM_FLAG_EMIT_TWO_SIDED if shape.emission_two_sided else 0
+        flags |= PRIM_FLAG_TEXTURED if textured[mat] else 0
         if shape.is_emitter():
             emission = len(emissions)
             emissions.append(shape.emission)
@@ -264,7 +289,7 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None) -> CompiledSc
             spheres.append((*c, r))
             sphere_info.append((mat, -1, emission, flags | (PRIM_FLAG_FLIPPED if shape.flip_normals else 0)))
             continue
-        tris, nrms = _shape_triangles(shape, assets)
+        tris, nrms, uvs = _shape_triangles(shape, assets)
         m = shape.matrix()
         world = transform_points(m, tris.reshape(-1, 3)).reshape(-1, 3, 3)
         normals = None
@@ -274,6 +299,7 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None) -> CompiledSc
         flip = (np.linalg.det(m[:3, :3]) < 0) != shape.flip_normals
         if flip:
             world = world[:, [0, 2, 1]]
+            uvs = uvs[:, [0, 2, 1]]
             if normals is not None:
                 normals = normals[:, [0, 2, 1]]
         if shape.flip_normals and normals is not None:
@@ -290,6 +316,7 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None) -> CompiledSc
         n_tris += len(world)
         tri_chunks.append(world.astype(np.float32))
         nrm_chunks.append(nrm4)
+        uv_chunks.append(uvs.astype(np.float32))
         info = np.empty((len(world), 4), np.int32)
         info[:] = (mat, -1, emission, flags)
         info_chunks.append(info)
@@ -297,6 +324,7 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None) -> CompiledSc
 
     triangles = np.concatenate(tri_chunks) if tri_chunks else np.zeros((0, 3, 3), np.float32)
     tri_normals = np.concatenate(nrm_chunks) if nrm_chunks else np.zeros((0, 3, 4), np.float32)
+    tri_uvs = np.concatenate(uv_chunks) if uv_chunks else np.zeros((0, 3, 2), np.float32)
     tri_info = np.concatenate(info_chunks) if info_chunks else np.zeros((0, 4), np.int32)
     owner = np.concatenate(owner_chunks) if owner_chunks else np.zeros((0,), np.int32)
     pairs = find_parallelograms(triangles, np.concatenate(pair_chunks)) if pair_chunks else np.zeros((0, 2), np.int32)
@@ -333,6 +361,8 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None) -> CompiledSc
         light_cdf=cdf.astype(np.float32),
         light_table=light_table,
         tri_ng=triangle_normals(triangles, tri_normals),
+        tri_uvs=tri_uvs,
+        textures=atlas.finish(),
         lane_tables=lane_tables(triangles, spheres_a, lights, light_table, materials_a),
         env_light=env,
         camera=camera_vectors(scene),

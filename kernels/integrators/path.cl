@@ -246,7 +246,8 @@ __kernel void path_trace(
             live &= depth + 1 < max_depth;
 
             // Orient the shading frame toward wo; one-sided materials are black from behind.
-            const Material m = scene_material(&sd, live ? s.material : LI(0));
+            Material m = scene_material(&sd, live ? s.material : LI(0));
+            material_apply_texture(&sd, &m, &s);
             const li first_live = first & live;
             if (lany(first_live)) {
                 albedo = v3_sel(first_live, material_albedo(&m), albedo);

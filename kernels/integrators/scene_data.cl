@@ -12,11 +12,15 @@
 //   light_table float2 per light: the alias table of the selection pmf (Walker/Vose):
 //               (probability of keeping column i, alias index as int bits)
 //   tri_ng      float4 per triangle: unit geometric normal, w = 1 where shading normals exist
+//   tri_uvs     float2 x3 per triangle: texture coordinates of p0 p1 p2 (read only on
+//               primitives flagged textured)
+//   texels, tex_info: the textures (textures/texture_lookup.cl)
 //   tables      lane tables (worker/scene_compile.py: lane_tables): the same light,
 //               alias and material data by field, LANE_TABLE_W columns per row, for
 //               scenes with at most LANE_TABLE_W lights (materials): a packet reads a
 //               field for all its lanes with one register permute, not a gather
-// flags: bit 0 emission two-sided, bit 1 normals flipped (spheres)
+// flags: bit 0 emission two-sided, bit 1 normals flipped (spheres), bit 2 textured
+// material (the hit computes its (u, v))
 //
 // Lane-generic (core/lanes.cl): a Surface holds one hit or a packet's.
 #ifndef INTEGRATORS_SCENE_DATA_CL
@@ -25,9 +29,11 @@
 #include "geometry/scene_intersect.cl"
 #include "core/lanes.cl"
 #include "bsdfs/bsdf.cl"
+#include "textures/texture_lookup.cl"
 
 #define PRIM_FLAG_EMIT_TWO_SIDED 1
 #define PRIM_FLAG_FLIPPED 2
+#define PRIM_FLAG_TEXTURED 4
 
 typedef struct {
     __global const float4* tri_verts;
@@ -41,6 +47,9 @@ typedef struct {
     __global const float2* light_table;
     __global const float4* tri_ng;
     __global const float* tables;
+    __global const float* tri_uvs;
+    __global const float4* texels;
+    __global const float4* tex_info;
     int n_lights;
     int env_light;
     int n_materials;
@@ -81,6 +90,9 @@ typedef struct {
     __global const float2* restrict sd_light_table,                              \
     __global const float4* restrict sd_tri_ng,                                   \
     __global const float* restrict sd_tables,                                    \
+    __global const float* restrict sd_tri_uvs,                                   \
+    __global const float4* restrict sd_texels,                                   \
+    __global const float4* restrict sd_tex_info,                                 \
     int sd_n_lights, int sd_env_light, int sd_n_materials
 
 #define SCENE_DATA_INIT(sd)                                                       \
@@ -91,6 +103,7 @@ typedef struct {
     sd.emissions = sd_emissions; sd.lights = sd_lights;                           \
     sd.light_table = sd_light_table; sd.n_lights = sd_n_lights;                   \
     sd.tri_ng = sd_tri_ng; sd.tables = sd_tables;                                 \
+    sd.tri_uvs = sd_tri_uvs; sd.texels = sd_texels; sd.tex_info = sd_tex_info;    \
     sd.env_light = sd_env_light; sd.n_materials = sd_n_materials
 
 // A surface point seen by a ray.
@@ -102,6 +115,7 @@ typedef struct {
     li light;     // index in the light list, or -1
     li emission;  // index in emissions, or -1
     li flags;
+    lv2 uv;       // texture coordinates: set where flags has PRIM_FLAG_TEXTURED, else 0
 } Surface;
 
 // The surface of a hit at distance t along o + t d: prim >= 0 a triangle (u, v
@@ -155,7 +169,30 @@ inline Surface surface_at_hit(const SceneData* sd, lv3 o, lv3 d, lf t, lf u, lf 
     s.light = info.y;
     s.emission = info.z;
     s.flags = info.w;
+    s.uv = v2(LF(0.0f), LF(0.0f));
+    const li textured = (info.w & PRIM_FLAG_TEXTURED) != 0;
+    if (lany(textured)) {
+        // triangles: the barycentric blend of the vertices' (u, v); spheres: from the normal
+        const li i6 = sph ? LI(0) : 6 * prim;
+        const lf b0 = 1.0f - u - v;
+        const lf tu = b0 * gather_f(sd->tri_uvs, i6) + u * gather_f(sd->tri_uvs, i6 + 2) + v * gather_f(sd->tri_uvs, i6 + 4);
+        const lf tv = b0 * gather_f(sd->tri_uvs, i6 + 1) + u * gather_f(sd->tri_uvs, i6 + 3) + v * gather_f(sd->tri_uvs, i6 + 5);
+        lv2 suv = sphere_uv(v3_sel((info.w & PRIM_FLAG_FLIPPED) != 0, v3_neg(s.ng), s.ng));
+        s.uv = v2(textured ? (sph ? suv.x : tu) : LF(0.0f), textured ? (sph ? suv.y : tv) : LF(0.0f));
+    }
     return s;
+}
+
+// A material's textured reflectance at surface s: p1 holds the texture index + 1 (0:
+// none); a Blinn-Phong kd texture is clamped to 1 - ks (c1; 0 for diffuse).
+inline void material_apply_texture(const SceneData* sd, Material* m, const Surface* s) {
+    const li tex = lf_to_li(m->p1) - 1;
+    const li has = tex >= 0;
+    if (lany(has)) {
+        lv3 c = texture_eval(sd->texels, sd->tex_info, has ? tex : LI(0), s->uv);
+        c = v3(lf_min(c.x, 1.0f - m->c1.x), lf_min(c.y, 1.0f - m->c1.y), lf_min(c.z, 1.0f - m->c1.z));
+        m->c0 = v3_sel(has, c, m->c0);
+    }
 }
 
 // The material of index `index` (per lane): from the lane tables where the scene has few.

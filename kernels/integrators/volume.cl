@@ -83,6 +83,7 @@ inline float3 surface_radiance(const SceneGeometry* geo, const SceneData* sd, co
     float3 wo = -ray->d;
     float3 L = surface_emission(sd, s, wo);
     Material m = material_load(sd->materials, s->material);
+    material_apply_texture(sd, &m, s);
     *albedo = material_albedo(&m);
     if (material_is_delta(&m)) {
         m.type = MAT_DIFFUSE;

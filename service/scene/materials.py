@@ -10,6 +10,10 @@
 * ``dielectric``   smooth glass: Snell refraction n_i sin θ_i = n_t sin θ_t with Fresnel
                    reflectance; reflection or refraction chosen with probability F.
 
+``reflectance`` (diffuse) and ``kd`` (blinn_phong) may be a texture instead of an
+RGB triple (`service.scene.textures`); a Blinn-Phong ``kd`` texture is clamped to
+1 − ks per channel, so that the energy bound holds.
+
 ``two_sided`` (diffuse, blinn_phong): shade the back face as if it were the front
 (the default, as most users expect); false makes the back face black, as
 Mitsuba's one-sided BSDFs do.
@@ -21,28 +25,37 @@ from typing import Annotated, Literal, Union
 
 from pydantic import Field, model_validator
 
+from .textures import Reflectance, Texture
 from .types import RGB, Albedo, ContractModel
 
 
 class Diffuse(ContractModel):
     type: Literal["diffuse"] = "diffuse"
-    reflectance: Albedo = Field(default=(0.5, 0.5, 0.5), description="linear-RGB albedo")
+    reflectance: Reflectance = Field(default=(0.5, 0.5, 0.5), description="linear-RGB albedo, or a texture")
     two_sided: bool = True
+
+    def textures(self) -> dict[str, Texture]:
+        return {} if isinstance(self.reflectance, tuple) else {"reflectance": self.reflectance}
 
 
 class BlinnPhong(ContractModel):
     type: Literal["blinn_phong"] = "blinn_phong"
-    kd: Albedo = Field(default=(0.5, 0.5, 0.5), description="diffuse reflectance")
+    kd: Reflectance = Field(default=(0.5, 0.5, 0.5), description="diffuse reflectance, or a texture")
     ks: Albedo = Field(default=(0.04, 0.04, 0.04), description="specular reflectance")
     exponent: float = Field(default=64.0, ge=1.0, le=100000.0, description="Blinn-Phong shininess")
     two_sided: bool = True
 
     @model_validator(mode="after")
     def _energy(self) -> "BlinnPhong":
+        if not isinstance(self.kd, tuple):
+            return self  # a texture is clamped to 1 - ks
         for i in range(3):
             if self.kd[i] + self.ks[i] > 1.0 + 1e-6:
                 raise ValueError(f"ks: kd + ks must be <= 1 in every channel (channel {i} is {self.kd[i] + self.ks[i]:.3g})")
         return self
+
+    def textures(self) -> dict[str, Texture]:
+        return {} if isinstance(self.kd, tuple) else {"kd": self.kd}
 
 
 class Mirror(ContractModel):

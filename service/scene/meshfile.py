@@ -2,7 +2,7 @@
 
 Polygons are triangulated by the loader; vertex normals are kept when the
 file has them (smooth shading) and dropped otherwise (flat shading from the
-geometric normal). A file that does not parse, or holds no triangles, raises
+geometric normal); so are texture coordinates (OBJ ``vt``, PLY's). A file that does not parse, or holds no triangles, raises
 `MeshFileError` with the reason.
 """
 
@@ -24,6 +24,7 @@ class MeshData:
     vertices: np.ndarray        # (n, 3) float64
     faces: np.ndarray           # (m, 3) int64
     normals: np.ndarray | None  # (n, 3) float64 or None
+    uvs: np.ndarray | None = None  # (n, 2) float64 or None
 
 
 def _triangulate(faces) -> np.ndarray:
@@ -77,9 +78,9 @@ def load_mesh(source: str | Path | bytes, format: str) -> MeshData:
         raise
     except Exception as e:  # the loaders raise many kinds on malformed input
         raise MeshFileError(f"cannot parse {fmt.upper()} mesh: {e}") from None
-    vertices, faces, normals = [], [], []
+    vertices, faces, normals, uvs = [], [], [], []
     offset = 0
-    keep_normals = True
+    keep_normals = keep_uvs = True
     for part in parts:
         v = np.asarray(part.get("vertices", np.zeros((0, 3))), np.float64).reshape(-1, 3)
         f = part.get("faces")
@@ -95,6 +96,11 @@ def load_mesh(source: str | Path | bytes, format: str) -> MeshData:
             keep_normals = False
         else:
             normals.append(np.asarray(n, np.float64))
+        uv = getattr(part.get("visual"), "uv", None)
+        if uv is None or np.asarray(uv).shape != (len(v), 2):
+            keep_uvs = False
+        else:
+            uvs.append(np.asarray(uv, np.float64))
         vertices.append(v)
         faces.append(f + offset)
         offset += len(v)
@@ -106,4 +112,7 @@ def load_mesh(source: str | Path | bytes, format: str) -> MeshData:
     n = np.concatenate(normals) if keep_normals and normals else None
     if n is not None and not np.all(np.isfinite(n)):
         n = None
-    return MeshData(vertices=v, faces=np.concatenate(faces), normals=n)
+    uv = np.concatenate(uvs) if keep_uvs and uvs else None
+    if uv is not None and not np.all(np.isfinite(uv)):
+        uv = None
+    return MeshData(vertices=v, faces=np.concatenate(faces), normals=n, uvs=uv)

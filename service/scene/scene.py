@@ -22,6 +22,7 @@ from .integrator import Integrator, PathIntegrator
 from .lights import EnvironmentLight, Light, PointLight
 from .limits import DEFAULT_LIMITS, Limits, limits_of
 from .materials import Diffuse, Material
+from .textures import ImageTexture, Texture
 from .shapes import Mesh, Shape, Sphere
 from .types import ContractModel
 from .volume import Volume
@@ -99,11 +100,29 @@ class Scene(ContractModel):
         return [light for light in self.lights if isinstance(light, PointLight)]
 
     def asset_refs(self) -> list[tuple[str, str]]:
-        """(path in the scene, sha256) of every asset the scene references (meshes, then the volume)."""
+        """(path in the scene, sha256) of every asset the scene references (meshes, the volume, textures)."""
         refs = [(f"shapes[{i}].asset", s.asset) for i, s in enumerate(self.shapes) if isinstance(s, Mesh) and s.asset]
         if self.volume is not None and self.volume.asset:
             refs.append(("volume.asset", self.volume.asset))
+        refs += [(f"{where}.asset", t.asset) for where, _, t in self.textures() if isinstance(t, ImageTexture) and t.asset]
         return refs
+
+    def textures(self) -> list[tuple[str, tuple, Texture]]:
+        """(path in the scene, key path in its JSON, texture) of every texture: named
+        materials' first, then inline ones of shapes, in order."""
+        out = []
+        for name, m in self.materials.items():
+            for field, t in getattr(m, "textures", dict)().items():
+                out.append((f"materials.{name}.{field}", ("materials", name, field), t))
+        for i, s in enumerate(self.shapes):
+            if not isinstance(s.material, str):
+                for field, t in getattr(s.material, "textures", dict)().items():
+                    out.append((f"shapes[{i}].material.{field}", ("shapes", i, "material", field), t))
+        return out
+
+    def texture_file_refs(self) -> list[tuple[str, tuple, str]]:
+        """(path in the scene, key path in its JSON, file) of every image texture named by file."""
+        return [(w, k, t.file) for w, k, t in self.textures() if isinstance(t, ImageTexture) and t.file]
 
     def file_refs(self) -> list[tuple[int, str]]:
         """(shape index, path) of every mesh the scene names by file (the volume's: `volume_file_ref`)."""

@@ -55,6 +55,7 @@ class Mesh(ShapeBase):
     vertices: list[Vec3] | None = None
     indices: list[tuple[int, int, int]] | None = None
     normals: list[Vec3] | None = Field(default=None, description="per-vertex normals (smooth shading)")
+    uvs: list[tuple[float, float]] | None = Field(default=None, description="per-vertex texture coordinates (u, v)")
     file: str | None = Field(default=None, max_length=4096, description="OBJ or PLY path, relative to the scene file")
     asset: Sha256 | None = Field(default=None, description="sha256 of an uploaded OBJ or PLY asset")
     format: Literal["obj", "ply"] | None = Field(default=None, description="file format of `file` or `asset`")
@@ -84,8 +85,13 @@ class Mesh(ShapeBase):
                 )
             if self.normals is not None and len(self.normals) != len(self.vertices):
                 raise ValueError("normals: must have one entry per vertex")
-        elif self.indices is not None or self.normals is not None:
-            raise ValueError("indices and normals go with inline vertices only")
+            if self.uvs is not None:
+                if len(self.uvs) != len(self.vertices):
+                    raise ValueError("uvs: must have one entry per vertex")
+                if not np.all(np.isfinite(np.asarray(self.uvs, np.float64))):
+                    raise ValueError("uvs: must be finite numbers")
+        elif self.indices is not None or self.normals is not None or self.uvs is not None:
+            raise ValueError("indices, normals and uvs go with inline vertices only")
         return self
 
     def triangle_count(self) -> int | None:

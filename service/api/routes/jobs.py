@@ -21,6 +21,7 @@ from ...jobs import DEFAULT_PRIORITY, MAX_PRIORITY, MIN_PRIORITY, Job, JobList, 
 from ...protocol.queue import Stage
 from ...scene import Scene, SceneError, tile_grid, validate_scene
 from ...scene.meshfile import MeshFileError, load_mesh
+from ...scene.texturefile import TextureFileError, texture_size
 from ...scene.volumefile import grid_problem
 from ..uploads import read_body
 from ..deps import ApiError, Farm, client_identity, error_responses, get_farm, require_client, require_reader
@@ -69,10 +70,24 @@ def _check_farm_scene(scene: Scene, farm: Farm) -> list[str]:
     ]
     if scene.volume_file_ref() is not None:
         errors.append("volume.file: a farm scene names volume grids by asset sha256; upload the file (clfarm submit does) and set asset")
+    errors += [
+        f"{where}.file: a farm scene names texture images by asset sha256; upload the file (clfarm submit does) and set asset"
+        for where, _, _ in scene.texture_file_refs()
+    ]
     triangles = scene.inline_triangle_count()
+    texels, counted = 0, set()
+    textures = {f"{w}.asset": t for w, _, t in scene.textures()}
     for where, sha in scene.asset_refs():
         if not farm.storage.has_asset(sha):
             errors.append(f"{where}: unknown asset {sha} (upload it with POST /v1/assets)")
+            continue
+        if where in textures:
+            fact = _texture_fact(farm, sha, textures[where].format)
+            if isinstance(fact, str):
+                errors.append(f"{where}: {fact}")
+            elif (sha, textures[where].colorspace) not in counted:  # decoded once per image, as workers do
+                counted.add((sha, textures[where].colorspace))
+                texels += fact
             continue
         if where == "volume.asset":
             reason = grid_problem(farm.storage.asset_bytes(sha), scene.volume, farm.settings.limits.max_volume_voxels)
@@ -89,7 +104,19 @@ def _check_farm_scene(scene: Scene, farm: Farm) -> list[str]:
     limit = farm.settings.limits.max_triangles
     if triangles > limit and not errors:
         errors.append(f"shapes: {triangles} triangles exceed the limit max_triangles={limit}")
+    texel_limit = farm.settings.limits.max_texture_texels
+    if texels > texel_limit and not errors:
+        errors.append(f"materials: the textures' {texels} texels exceed the limit max_texture_texels={texel_limit}")
     return errors
+
+
+def _texture_fact(farm: Farm, sha: str, fmt: str) -> int | str:
+    """The texel count of an uploaded image, or why it cannot be a texture (header only)."""
+    try:
+        w, h = texture_size(farm.storage.asset_bytes(sha), fmt)
+    except TextureFileError as e:
+        return str(e)
+    return w * h
 
 
 def _job_or_404(farm: Farm, job_id: str, tiles: bool = True) -> Job:

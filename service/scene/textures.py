@@ -1,0 +1,78 @@
+"""Textures: a reflectance that varies over a surface, looked up by its (u, v).
+
+A material's ``reflectance`` (diffuse) or ``kd`` (Blinn-Phong) is either an RGB
+triple or one of these:
+
+* ``image``         an image file: PNG, JPEG, TIFF or OpenEXR, read with
+                    OpenImageIO. ``file`` is a path relative to the scene file (the
+                    CLI uploads it), ``asset`` the sha256 of an uploaded one.
+                    ``colorspace``: ``auto`` (the default) decodes 8- and 16-bit
+                    integer images as sRGB and takes float images (EXR) as linear
+                    RGB; ``srgb`` and ``linear`` force one. Texels are clamped to
+                    [0, 1] (a reflectance cannot exceed 1).
+* ``checkerboard``  ``color0`` and ``color1`` in ``checks`` = (nu, nv) squares over
+                    the unit (u, v) square; ``color0`` at (0, 0).
+
+Both take ``scale`` = (su, sv): the lookup is at (su·u, sv·v), repeating outside
+[0, 1) (``scale: [4, 4]`` tiles an image four times each way), and ``filter``:
+``bilinear`` (the default for images) or ``nearest`` (the checkerboard's).
+
+(u, v) per shape: meshes carry them per vertex (inline ``uvs``, or the OBJ/PLY
+file's texture coordinates; a mesh without them has (0, 0) everywhere);
+rectangles, quads and each box face run (0, 0) → (1, 1) over their corners in
+order; a sphere has u = 0.5 + atan2(n.x, n.z)/(2π) around its y axis and
+v = acos(−n.y)/π from its bottom (n: the world-space outward normal). Image row
+0 is the top of the picture and v = 1, as in OBJ files.
+
+The sum of all image textures' texels is bounded by the limit
+``max_texture_texels``.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal, Union
+
+from pydantic import BaseModel, Discriminator, Field, Tag, model_validator
+
+from .types import Albedo, ContractModel, Sha256, external_format
+
+TEXTURE_FORMATS = ("png", "jpg", "jpeg", "tif", "tiff", "exr")
+
+
+class ImageTexture(ContractModel):
+    type: Literal["image"] = "image"
+    file: str | None = Field(default=None, max_length=4096, description="image path, relative to the scene file")
+    asset: Sha256 | None = Field(default=None, description="sha256 of an uploaded image asset")
+    format: Literal["png", "jpg", "jpeg", "tif", "tiff", "exr"] | None = Field(
+        default=None, description="file format of `file` or `asset` (from the file name when omitted)")
+    colorspace: Literal["auto", "srgb", "linear"] = "auto"
+    scale: tuple[Annotated[float, Field(gt=0.0, le=1.0e6)], Annotated[float, Field(gt=0.0, le=1.0e6)]] = (1.0, 1.0)
+    filter: Literal["bilinear", "nearest"] = "bilinear"
+
+    @model_validator(mode="after")
+    def _one_source(self) -> "ImageTexture":
+        if (self.file is None) == (self.asset is None):
+            raise ValueError("give exactly one of file or asset")
+        self.format = external_format(self.file, self.asset, self.format, TEXTURE_FORMATS)  # type: ignore[assignment]
+        return self
+
+
+class CheckerTexture(ContractModel):
+    type: Literal["checkerboard"] = "checkerboard"
+    color0: Albedo = (0.8, 0.8, 0.8)
+    color1: Albedo = (0.2, 0.2, 0.2)
+    checks: tuple[Annotated[int, Field(ge=1, le=1_000_000)], Annotated[int, Field(ge=1, le=1_000_000)]] = (8, 8)
+    scale: tuple[Annotated[float, Field(gt=0.0, le=1.0e6)], Annotated[float, Field(gt=0.0, le=1.0e6)]] = (1.0, 1.0)
+    filter: Literal["bilinear", "nearest"] = "nearest"
+
+
+Texture = Annotated[Union[ImageTexture, CheckerTexture], Field(discriminator="type")]
+
+def _reflectance_kind(value) -> str:
+    return "texture" if isinstance(value, (dict, BaseModel)) else "rgb"
+
+
+Reflectance = Annotated[
+    Union[Annotated[Albedo, Tag("rgb")], Annotated[Texture, Tag("texture")]], Discriminator(_reflectance_kind)
+]
+"""An RGB reflectance in [0, 1] (or one number: grey), or a texture (an object)."""
