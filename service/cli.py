@@ -95,6 +95,15 @@ def _fail_on_errors(fn):
         except FileNotFoundError as e:
             console.print(f"[red]{e}[/]")
             raise typer.Exit(EXIT_BAD_INPUT)
+        except ValueError as e:  # a file the scene names does not parse (mesh, texture, volume grid)
+            from .scene.meshfile import MeshFileError
+            from .scene.texturefile import TextureFileError
+            from .scene.volumefile import VolumeFileError
+
+            if not isinstance(e, (MeshFileError, TextureFileError, VolumeFileError)):
+                raise
+            console.print(f"[red]a file the scene names cannot be used:[/] {e}", highlight=False)
+            raise typer.Exit(EXIT_BAD_INPUT)
 
     return wrapper
 
@@ -364,6 +373,10 @@ def _render_in_process(settings: Settings, scene_path: Path, data: dict, output:
     scene = validate_scene(data, settings.limits)
     from worker.assets import AssetSource
     from worker.render import render_frame
+
+    from .client import check_named_files
+
+    check_named_files(scene, scene_path.parent)
 
     total = len(tile_grid(scene.film))
     with Progress(TextColumn("[bold]rendering"), BarColumn(), MofNCompleteColumn(), TextColumn("tiles"),

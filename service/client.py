@@ -211,6 +211,30 @@ def _read_named_file(base_dir: Path, name: str, where: str) -> bytes:
         raise SceneError([f"{where}: cannot read {path}: {e.strerror}"]) from None
 
 
+def named_files(scene) -> list[tuple[str, str]]:
+    """(field, path) of every file the scene names: meshes, texture images, the volume grid."""
+    out = [(f"shapes[{i}].file", name) for i, name in scene.file_refs()]
+    out += [(f"{where}.file", name) for where, _, name in scene.texture_file_refs()]
+    if scene.volume_file_ref() is not None:
+        out.append(("volume.file", scene.volume_file_ref()))
+    return out
+
+
+def check_named_files(scene, base_dir: Path) -> None:
+    """A SceneError naming each field whose file cannot be read (before anything renders)."""
+    import os
+
+    from .scene import SceneError
+
+    bad = []
+    for where, name in named_files(scene):
+        path = Path(name) if Path(name).is_absolute() else Path(base_dir) / name
+        if not path.is_file() or not os.access(path, os.R_OK):
+            bad.append(f"{where}: cannot read {path}: {'not a readable file' if path.exists() else 'no such file'}")
+    if bad:
+        raise SceneError(bad)
+
+
 def prepare_scene(data: dict, base_dir: Path, client: FarmClient, limits: Limits) -> dict:
     """Validate locally, upload the mesh, texture and volume files the scene names by path, and name them by hash instead."""
     scene = validate_scene(data, limits)  # SceneError with field-naming messages
@@ -221,7 +245,7 @@ def prepare_scene(data: dict, base_dir: Path, client: FarmClient, limits: Limits
         shape.pop("file", None)
         shape["asset"] = client.upload_asset(blob)
         shape["format"] = scene.shapes[i].format
-    formats = {w: t.format for w, _, t in scene.textures()}
+    formats = {w: getattr(t, "format", None) for w, _, t in scene.textures()}  # image textures have one
     for where, keys, name in scene.texture_file_refs():
         blob = _read_named_file(base_dir, name, f"{where}.file")
         texture = data

@@ -44,6 +44,7 @@ def scene_file(tmp_path):
     scene = tiny_scene(width=32, height=32, spp=8, seed=9)
     scene["shapes"].append({"type": "mesh", "file": "meshes/tri.obj", "material": "red"})
     scene["shapes"][1]["material"] = {"type": "diffuse", "reflectance": {"type": "image", "file": "textures/floor.png", "scale": [4, 4]}}
+    scene["materials"]["red"] = {"type": "diffuse", "reflectance": {"type": "checkerboard", "checks": [8, 4]}}
     (tmp_path / "meshes").mkdir()
     (tmp_path / "meshes" / "tri.obj").write_text(TRI_OBJ)
     (tmp_path / "textures").mkdir()
@@ -89,6 +90,21 @@ def test_a_bad_scene_prints_the_field_and_exits_2_without_a_traceback(tmp_path):
     assert not (tmp_path / "x.exr").exists()
     missing = clfarm("render", tmp_path / "nope.json", "-o", tmp_path / "x.exr")
     assert missing.returncode == 2 and "Traceback" not in missing.stderr
+
+
+def test_a_file_the_scene_names_that_is_missing_or_unreadable_is_named(tmp_path):
+    scene = tiny_scene()
+    scene["shapes"][1]["material"] = {"type": "diffuse", "reflectance": {"type": "image", "file": "floor.png"}}
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(scene))
+    r = clfarm("render", path, "-o", tmp_path / "x.exr", "--in-process")
+    assert r.returncode == 2 and "Traceback" not in r.stderr + r.stdout
+    assert "shapes[1].material.reflectance.file: cannot read" in " ".join(r.stderr.split()), r.stderr
+    (tmp_path / "floor.png").write_bytes(b"not a png")
+    r = clfarm("render", path, "-o", tmp_path / "x.exr", "--in-process")
+    assert r.returncode == 2 and "Traceback" not in r.stderr + r.stdout
+    assert "not a readable image" in r.stderr, r.stderr
+    assert not (tmp_path / "x.exr").exists()
 
 
 def test_client_commands_against_a_running_farm(shared_farm, scene_file, tmp_path):

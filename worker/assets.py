@@ -18,7 +18,8 @@ class AssetError(RuntimeError):
 
 
 class AssetSource:
-    """Resolves mesh files by path (relative to ``base_dir``) and assets by sha256 (``fetch``)."""
+    """Resolves the files a scene names (meshes, textures, volume grids) by path, relative to
+    ``base_dir``, and assets by sha256 (``fetch``)."""
 
     def __init__(self, base_dir: str | Path | None = None, fetch: Callable[[str], bytes] | None = None):
         self.base_dir = Path(base_dir) if base_dir is not None else None
@@ -28,12 +29,12 @@ class AssetSource:
         path = Path(name)
         if not path.is_absolute():
             if self.base_dir is None:
-                raise AssetError(f"relative mesh path {name!r} but no scene folder to resolve it against")
+                raise AssetError(f"relative path {name!r} but no scene folder to resolve it against")
             path = self.base_dir / path
         try:
             return path.read_bytes()
         except OSError as e:
-            raise AssetError(f"cannot read mesh file {path}: {e.strerror}") from None
+            raise AssetError(f"cannot read {path}: {e.strerror}") from None
 
     def asset_bytes(self, sha256: str) -> bytes:
         if self._fetch is None:
