@@ -129,7 +129,9 @@ RGB_SUM = """() => {
 
 def test_a_job_fills_in_live_on_its_page(page, farm, rest, shots):
     # The page is open, and shows the job all queued, before a worker exists to render it.
-    jid = submit(rest, tiny_scene(width=48, height=48, tile=16, spp=4096, seed=3, name="live sphere"))
+    live = tiny_scene(width=48, height=48, tile=16, spp=4096, seed=3, name="live sphere")
+    live["shapes"][1]["material"] = {"type": "diffuse", "reflectance": {"type": "checkerboard"}}
+    jid = submit(rest, live)
     page.goto(f"{farm.url}/#/jobs/{jid}")
     page.wait_for_selector("#tilemap .tile", timeout=10_000)
     assert page.locator("#tilemap .tile").count() == 9
@@ -157,7 +159,7 @@ def test_a_job_fills_in_live_on_its_page(page, farm, rest, shots):
     assert int(page.evaluate("document.querySelector('#preview').dataset.version")) >= 2
     assert page.inner_text("[data-stat='done'] .v") == "9 / 9"
     assert page.locator("#tiles-table tbody tr[data-state='done']").count() == 9
-    assert "48 × 48" in page.inner_text(".kv")
+    assert "48 × 48" in page.inner_text(".kv") and "1 (1 checkerboard)" in page.inner_text(".kv")
 
     # The EXR link works with the session cookie alone (no header: a plain GET).
     href = page.get_attribute("#exr-link", "href")

@@ -451,6 +451,10 @@
     if (assets.length) add('Mesh assets', assets.join(', '));
     const materials = scene.materials ? Object.keys(scene.materials).length : 0;
     add('Materials', String(materials));
+    // textures: a reflectance / kd that is an object, in named materials and inline ones
+    const mats = [...Object.values(scene.materials || {}), ...shapes.map((s) => s.material).filter((m) => m && typeof m === 'object')];
+    const textures = mats.flatMap((m) => [m.reflectance, m.kd]).filter((t) => t && !Array.isArray(t) && typeof t === 'object');
+    if (textures.length) add('Textures', `${textures.length} (${tally(textures, 'type')})`);
     const lights = scene.lights || [];
     add('Lights', lights.length ? `${lights.length} (${tally(lights, 'type')})` : 'emitters only');
     if (scene.volume) add('Volume', scene.volume.asset ? `grid ${scene.volume.asset.slice(0, 10)}` : 'inline');
