@@ -24,18 +24,19 @@ import kernels
 from service.scene import SceneError, validate_scene
 from tests.scenes import camera, scene
 from worker.render import render_frame
-from worker.texture_atlas import TEX_FLAG_NEAREST
 
 LOOKUP_KERNELS = r"""
 #include "textures/texture_lookup.cl"
 
-__kernel void tex_eval(__global const float4* texels, __global const float4* info, __global const int* tex,
-                       __global const float2* uv, __global float4* out) {
+__kernel void tex_eval(__global const float4* texels, __global const float4* info, __global const float4* levels,
+                       __global const int* tex, __global const float4* uvw, __global float4* out) {
     const int base = get_global_id(0) * LANES;
     li_lanes T;
-    lf_lanes U, V;
-    for (int l = 0; l < LANES; ++l) { T.a[l] = tex[base + l]; U.a[l] = uv[base + l].x; V.a[l] = uv[base + l].y; }
-    const lv3 c = texture_eval(texels, info, T.v, v2(U.v, V.v));
+    lf_lanes U, V, W;
+    for (int l = 0; l < LANES; ++l) {
+        T.a[l] = tex[base + l]; U.a[l] = uvw[base + l].x; V.a[l] = uvw[base + l].y; W.a[l] = uvw[base + l].z;
+    }
+    const lv3 c = texture_eval(texels, info, levels, T.v, v2(U.v, V.v), W.v);
     lf_lanes R, G, B;
     R.v = c.x; G.v = c.y; B.v = c.z;
     for (int l = 0; l < LANES; ++l) out[base + l] = (float4)(R.a[l], G.a[l], B.a[l], 0.0f);
@@ -93,25 +94,42 @@ def reference_lookup(images, scales, nearest, tex, uv):
     return out
 
 
+def atlas_of(images, scales, nearest):
+    """A TextureAtlas of these float images (rows top first)."""
+    from service.scene.textures import ImageTexture
+    from worker.texture_atlas import TextureAtlas
+
+    class Images:  # AssetSource stand-in: load_texture is bypassed below
+        pass
+
+    atlas = TextureAtlas()
+    for k, img in enumerate(images):
+        tex = ImageTexture(file=f"{k}.exr", scale=scales[k], filter="nearest" if nearest[k] else "bilinear")
+        atlas._images[(tex.file, tex.format, tex.colorspace, not nearest[k])] = atlas._append(
+            np.asarray(img, np.float32), not nearest[k])
+        atlas.add(tex, Images(), 1 << 30, f"t{k}")
+    return atlas.finish()
+
+
+def lookup(dev, lanes, atlas, tex, uv, width):
+    n = len(tex)
+    uvw = np.zeros((n, 4), np.float32)
+    uvw[:, :2], uvw[:, 2] = uv, width
+    out = np.zeros((n, 4), np.float32)
+    return run(dev, "tex_eval", lanes, n, [atlas.texels, atlas.info, atlas.levels, tex.astype(np.int32), uvw], out)[:, :3]
+
+
 @pytest.mark.parametrize("lanes", [1, 16])
 def test_lookup_matches_numpy(dev, lanes):
     rng = np.random.default_rng(3)
     images = [rng.random((3, 5, 3)), rng.random((4, 4, 3)), rng.random((1, 7, 3))]
     scales = [(1.0, 1.0), (2.5, 0.75), (3.0, 1.0)]
     nearest = [False, True, False]
-    texels, info, offset = [], np.zeros((len(images), 2, 4), np.float32), 0
-    for k, img in enumerate(images):
-        h, w = img.shape[:2]
-        rgba = np.zeros((h * w, 4), np.float32)
-        rgba[:, :3] = img.reshape(-1, 3)
-        texels.append(rgba)
-        info[k, 0] = np.array([offset, w, h, TEX_FLAG_NEAREST if nearest[k] else 0], np.int32).view(np.float32)
-        info[k, 1, :2] = scales[k]
-        offset += h * w
+    atlas = atlas_of(images, scales, nearest)
     n = 4096
     tex = rng.integers(0, len(images), n).astype(np.int32)  # a packet mixes textures and filters
     uv = rng.uniform(-3, 3, (n, 2)).astype(np.float32)
-    got = run(dev, "tex_eval", lanes, n, [np.concatenate(texels), info, tex, uv], np.zeros((n, 4), np.float32))[:, :3]
+    got = lookup(dev, lanes, atlas, tex, uv, 0.0)
     want = reference_lookup([i.astype(np.float32).astype(np.float64) for i in images], scales, nearest, tex, uv.astype(np.float64))
     # float32 coordinates: a texel boundary may fall either way for nearest; compare away from them
     px = np.array([(uv[i, 0] * scales[k][0]) % 1.0 * images[k].shape[1] for i, k in enumerate(tex)])
@@ -119,6 +137,49 @@ def test_lookup_matches_numpy(dev, lanes):
     safe = ~np.array(nearest)[tex] | ((np.abs(px - np.round(px)) > 1e-3) & (np.abs(py - np.round(py)) > 1e-3))
     assert safe.mean() > 0.95
     np.testing.assert_allclose(got[safe], want[safe], atol=2e-5)
+
+
+def test_mip_levels_are_box_averages():
+    from worker.texture_atlas import mip_levels
+
+    rng = np.random.default_rng(5)
+    img = rng.random((8, 16, 3)).astype(np.float32)
+    levels = mip_levels(img)
+    assert [lv.shape[:2] for lv in levels] == [(8, 16), (4, 8), (2, 4), (1, 2), (1, 1)]
+    for lv in range(1, len(levels)):
+        f = 2**lv
+        np.testing.assert_allclose(levels[lv], img.reshape(8 // f if f <= 8 else 1, -1, 16 // f, f, 3).mean(axis=(1, 3)),
+                                   rtol=1e-5)
+    odd = mip_levels(rng.random((5, 3, 3)).astype(np.float32))
+    assert [lv.shape[:2] for lv in odd] == [(5, 3), (3, 2), (2, 1), (1, 1)]
+    # every level keeps the mean of an even image; the last is its mean
+    np.testing.assert_allclose(levels[-1][0, 0], img.reshape(-1, 3).mean(axis=0), rtol=1e-5)
+
+
+@pytest.mark.parametrize("lanes", [1, 16])
+def test_footprint_selects_and_blends_mip_levels(dev, lanes):
+    """D = log2(footprint in level-0 texels): D = 2 is level 2's bilinear lookup, D = 1.5
+    the mean of levels 1 and 2, D < 0 level 0, D past the top the 1x1 level; a nearest
+    texture ignores the footprint."""
+    from worker.texture_atlas import mip_levels
+
+    rng = np.random.default_rng(6)
+    img = rng.random((16, 16, 3))
+    atlas = atlas_of([img, img], [(1.0, 1.0), (1.0, 1.0)], [False, True])
+    levels = [lv.astype(np.float64) for lv in mip_levels(img.astype(np.float32))]
+    n = 1024
+    uv = rng.uniform(0, 1, (n, 2)).astype(np.float32)
+    tex0 = np.zeros(n, np.int32)
+
+    def ref(level):
+        return reference_lookup([levels[level]], [(1.0, 1.0)], [False], tex0, uv.astype(np.float64))
+
+    np.testing.assert_allclose(lookup(dev, lanes, atlas, tex0, uv, 4.0 / 16), ref(2), atol=2e-4)
+    np.testing.assert_allclose(lookup(dev, lanes, atlas, tex0, uv, 2**1.5 / 16), 0.5 * (ref(1) + ref(2)), atol=2e-4)
+    np.testing.assert_allclose(lookup(dev, lanes, atlas, tex0, uv, 0.5 / 16), ref(0), atol=2e-5)
+    np.testing.assert_allclose(lookup(dev, lanes, atlas, tex0, uv, 100.0), np.broadcast_to(levels[-1][0, 0], (n, 3)), atol=2e-5)
+    near = reference_lookup([img], [(1.0, 1.0)], [True], tex0, uv.astype(np.float64))
+    np.testing.assert_allclose(lookup(dev, lanes, atlas, np.ones(n, np.int32), uv, 4.0 / 16), near, atol=2e-5)
 
 
 @pytest.mark.parametrize("lanes", [1, 16])
@@ -324,3 +385,23 @@ def test_the_example_texture_is_what_its_script_makes():
     sc = validate_scene((root / "textured.json").read_text())
     files = [t.file for _, _, t in sc.textures() if getattr(t, "file", None)]
     assert files and all((root / f).is_file() for f in files)
+
+
+def test_ray_cones_pick_the_mip_level_of_the_pixel_footprint(tmp_path):
+    """A 128x128 random texture over a 32x32 view: 4x4 texels per pixel, so D = 2. One
+    sample per pixel then returns about the pixel's mean texel (the footprint's box
+    average) instead of one random texel of it: its error against the 4x4 block means is
+    a fraction of a nearest lookup's, and both agree on the image's mean."""
+    from worker.assets import AssetSource
+
+    rng = np.random.default_rng(8)
+    texels8 = rng.integers(0, 256, (128, 128, 3)).astype(np.uint8)
+    write_png(tmp_path / "noise.png", texels8)
+    lin = srgb_decode(texels8.astype(np.float64))
+    blocks = lin.reshape(SIZE, 4, SIZE, 4, 3).mean(axis=(1, 3))
+    assets = AssetSource(base_dir=tmp_path)
+    mip = render(quad_scene({"type": "image", "file": "noise.png"}, spp=1), assets)
+    near = render(quad_scene({"type": "image", "file": "noise.png", "filter": "nearest"}, spp=1), assets)
+    mip_err, near_err = np.abs(mip - blocks).mean(), np.abs(near - blocks).mean()
+    assert mip_err < 0.4 * near_err, (mip_err, near_err)  # 0.29 here
+    assert abs(mip.mean() - near.mean()) < 0.01 and abs(mip.mean() - lin.mean()) < 0.01

@@ -74,6 +74,22 @@ class CompiledScene:
     def n_lights(self) -> int:
         return int(self.lights.shape[0])
 
+    @property
+    def tri_uv_records(self) -> np.ndarray:
+        """(n, 8) float32 of kernels/integrators/scene_data.cl: the vertices' (u, v), then the
+        (u, v) units per world unit, sqrt(uv area / area) (0 for a degenerate triangle), 0."""
+        rec = np.zeros((len(self.tri_uvs), 8), np.float32)
+        rec[:, :6] = self.tri_uvs.reshape(-1, 6)
+        if len(rec):
+            uv = self.tri_uvs.astype(np.float64)
+            duv1, duv2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
+            uv_area = 0.5 * np.abs(duv1[:, 0] * duv2[:, 1] - duv1[:, 1] * duv2[:, 0])
+            p = self.triangles.astype(np.float64)
+            area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                rec[:, 6] = np.where(area > 0, np.sqrt(uv_area / area), 0.0)
+        return rec
+
 
 def _rgb_or_texture(value) -> tuple:
     """An RGB field's record value: a texture's is the texture's business (p1 holds its index)."""

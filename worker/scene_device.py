@@ -39,9 +39,10 @@ class SceneBuffers:
             _buffer(device, cs.light_table, np.float32),
             _buffer(device, cs.tri_ng, np.float32),
             _buffer(device, cs.lane_tables, np.float32),
-            _buffer(device, cs.tri_uvs, np.float32),
+            _buffer(device, cs.tri_uv_records, np.float32),
             _buffer(device, cs.textures.texels, np.float32),
             _buffer(device, cs.textures.info, np.float32),
+            _buffer(device, cs.textures.levels, np.float32),
         ]
         self.kernel_args = self.buffers + [np.int32(cs.n_lights), np.int32(cs.env_light), np.int32(len(cs.materials))]
         self.nbytes = sum(b.size for b in self.buffers)

@@ -2,10 +2,13 @@
 
 Every texture becomes rows of linear-RGB texels, one texture after another in
 one float4 buffer, and two float4 of `tex_info`: (offset, width, height,
-flags) as int32 bits, and (scale u, scale v, 0, 0). A checkerboard is a 2×2
-image repeated checks/2 times each way (with nearest filtering, exact
-squares). Image textures are decoded once per distinct (source, colorspace)
-and shared by every material that names them.
+flags | levels << 8) as int32 bits, and (scale u, scale v, first level, 0).
+A bilinear texture carries its mip pyramid (`mip_levels`: each level half the
+last, rounded up, by averaging 2×2 blocks, down to 1×1), one `tex_levels` row
+(offset, width, height, 0) per level; a nearest one has only level 0. A
+checkerboard is a 2×2 image repeated checks/2 times each way (with nearest
+filtering, exact squares). Image textures are decoded once per distinct
+(source, colorspace) and shared by every material that names them.
 """
 
 from __future__ import annotations
@@ -29,58 +32,85 @@ class TextureLimitError(ValueError):
 class TextureAtlas:
     texels: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))  # (n, 4) float32
     info: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 4), np.float32))  # (k, 2, 4) float32
+    levels: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))  # (l, 4) float32
     _index: dict = field(default_factory=dict)
-    _images: dict = field(default_factory=dict)   # (source, colorspace) -> texel offset, w, h
+    _images: dict = field(default_factory=dict)   # (source, colorspace, filter) -> first level row, levels
     _chunks: list = field(default_factory=list)
     _rows: list = field(default_factory=list)
+    _level_rows: list = field(default_factory=list)
     _count: int = 0
+    _base_texels: int = 0  # level-0 texels: what max_texture_texels counts
 
     def add(self, texture, assets: AssetSource, max_texels: int, where: str) -> int:
         """The index of `texture` in the atlas (added once per equal texture)."""
         key = texture.model_dump_json()
         if key in self._index:
             return self._index[key]
+        mipmapped = texture.filter == "bilinear"
         if isinstance(texture, CheckerTexture):
             c0, c1 = np.asarray(texture.color0, np.float32), np.asarray(texture.color1, np.float32)
             # row 0 is the top (v = 1): color0 at the bottom left, (u, v) = (0, 0)
-            image = np.stack([np.stack([c1, c0]), np.stack([c0, c1])])
-            offset, w, h = self._append(image)
+            first, n_levels = self._append(np.stack([np.stack([c1, c0]), np.stack([c0, c1])]), mipmapped)
             scale = (texture.scale[0] * texture.checks[0] / 2.0, texture.scale[1] * texture.checks[1] / 2.0)
         elif isinstance(texture, ImageTexture):
-            source = (texture.file or texture.asset, texture.format, texture.colorspace)
+            source = (texture.file or texture.asset, texture.format, texture.colorspace, mipmapped)
             if source not in self._images:
                 from service.scene.texturefile import load_texture
 
                 data = assets.file_bytes(texture.file) if texture.file else assets.asset_bytes(texture.asset)
                 image = load_texture(data, texture.format, texture.colorspace)
-                if self._count + image.shape[0] * image.shape[1] > max_texels:
+                total = self._base_texels + image.shape[0] * image.shape[1]
+                if total > max_texels:
                     raise TextureLimitError(
-                        f"{where}: the textures' {self._count + image.shape[0] * image.shape[1]} texels exceed "
-                        f"the limit max_texture_texels={max_texels}")
-                self._images[source] = self._append(image)
-            offset, w, h = self._images[source]
+                        f"{where}: the textures' {total} texels exceed the limit max_texture_texels={max_texels}")
+                self._images[source] = self._append(image, mipmapped)
+            first, n_levels = self._images[source]
             scale = texture.scale
         else:  # pragma: no cover - the contract admits no other type
             raise TypeError(type(texture))
-        flags = TEX_FLAG_NEAREST if texture.filter == "nearest" else 0
+        offset, w, h, _ = self._level_rows[first].view(np.int32)
+        flags = (0 if mipmapped else TEX_FLAG_NEAREST) | (n_levels << 8)
         row = np.zeros((2, 4), np.float32)
         row[0] = np.array([offset, w, h, flags], np.int32).view(np.float32)
         row[1, :2] = scale
+        row[1, 2] = np.array([first], np.int32).view(np.float32)[0]
         self._rows.append(row)
         self._index[key] = len(self._rows) - 1
         return self._index[key]
 
-    def _append(self, image: np.ndarray) -> tuple[int, int, int]:
-        h, w = image.shape[:2]
-        rgba = np.zeros((h * w, 4), np.float32)
-        rgba[:, :3] = image.reshape(-1, 3)
-        offset = self._count
-        self._chunks.append(rgba)
-        self._count += h * w
-        return offset, w, h
+    def _append(self, image: np.ndarray, mipmapped: bool) -> tuple[int, int]:
+        """Store an image (and its mip levels): (first level row, number of levels)."""
+        first = len(self._level_rows)
+        self._base_texels += image.shape[0] * image.shape[1]
+        for level in (mip_levels(image) if mipmapped else [image]):
+            h, w = level.shape[:2]
+            rgba = np.zeros((h * w, 4), np.float32)
+            rgba[:, :3] = level.reshape(-1, 3)
+            self._level_rows.append(np.array([self._count, w, h, 0], np.int32).view(np.float32))
+            self._chunks.append(rgba)
+            self._count += h * w
+        return first, len(self._level_rows) - first
 
     def finish(self) -> "TextureAtlas":
         if self._chunks:
             self.texels = np.concatenate(self._chunks)
             self.info = np.stack(self._rows)
+            self.levels = np.stack(self._level_rows)
         return self
+
+
+def mip_levels(image: np.ndarray) -> list[np.ndarray]:
+    """The image and each coarser level down to 1×1: a level is the last one with each
+    2×2 block averaged (an odd edge repeats its last row or column first), so its size is
+    the last's halved and rounded up."""
+    levels = [np.asarray(image, np.float32)]
+    while levels[-1].shape[0] > 1 or levels[-1].shape[1] > 1:
+        a = levels[-1].astype(np.float64)
+        if a.shape[0] > 1 and a.shape[0] % 2:
+            a = np.concatenate([a, a[-1:]], axis=0)
+        if a.shape[1] > 1 and a.shape[1] % 2:
+            a = np.concatenate([a, a[:, -1:]], axis=1)
+        h, w = max(1, a.shape[0] // 2), max(1, a.shape[1] // 2)
+        a = a.reshape(h, a.shape[0] // h, w, a.shape[1] // w, 3).mean(axis=(1, 3))
+        levels.append(a.astype(np.float32))
+    return levels

@@ -139,6 +139,8 @@ __kernel void path_trace(
     const float3 env_Le = environment_radiance(&sd);
     const int env_on = env_Le.x > 0.0f || env_Le.y > 0.0f || env_Le.z > 0.0f;
     const float env_pdf = environment_pdf(&sd);
+    // The ray cone of a pixel (texture level of detail): its spread angle per unit length.
+    const float cone_angle = 2.0f * __builtin_sqrtf(dot(cam.up, cam.up)) / (float)film_h;
 
     // Per-lane path state.
     int next_item = base;     // the work-item's next sample not yet taken by a lane
@@ -152,6 +154,7 @@ __kernel void path_trace(
     li prev_delta = LI(0);    // camera rays count as delta: emitters they see get weight 1
     lv3 prev_p = o;
     lf eta_scale = LF(1.0f);  // removes radiance scaling by refraction from the RR estimate
+    lf cone = LF(0.0f);       // length of the camera + specular segments so far; -1 past a rough bounce
     Sampler smp = sampler_start(seed, LU(0u), LU(0u), sampler_kind);
     ShadowQueue sq;
     sq.n = 0;
@@ -190,6 +193,7 @@ __kernel void path_trace(
                 prev_pdf = start ? LF(0.0f) : prev_pdf;
                 prev_delta = start | prev_delta;
                 eta_scale = start ? LF(1.0f) : eta_scale;
+                cone = start ? LF(0.0f) : cone;
                 depth = start ? LI(0) : depth;
                 alive |= start;
                 lf_lanes fx, fy;
@@ -247,7 +251,8 @@ __kernel void path_trace(
 
             // Orient the shading frame toward wo; one-sided materials are black from behind.
             Material m = scene_material(&sd, live ? s.material : LI(0));
-            material_apply_texture(&sd, &m, &s);
+            cone = cone >= 0.0f ? cone + t : cone;
+            material_apply_texture(&sd, &m, &s, cone > 0.0f ? cone_footprint(cone_angle * cone, d, s.ng) : LF(0.0f));
             const li first_live = first & live;
             if (lany(first_live)) {
                 albedo = v3_sel(first_live, material_albedo(&m), albedo);
@@ -295,6 +300,7 @@ __kernel void path_trace(
             eta_scale = live ? eta_scale * (bs.eta * bs.eta) : eta_scale;
             prev_pdf = live ? bs.pdf : prev_pdf;
             prev_delta = live ? bs.delta : prev_delta;
+            cone = (live & bs.delta) ? cone : LF(-1.0f);
             prev_p = v3_sel(live, s.p, prev_p);
 
             // Russian roulette once the path has rr_depth segments (Mitsuba's rule).

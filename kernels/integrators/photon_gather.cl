@@ -102,6 +102,10 @@ __kernel void photon_gather(
     float3 L = (float3)(0.0f), beta = (float3)(1.0f);
     float coverage = 0.0f;
     float4 aov0 = (float4)(0.0f), aov1 = (float4)(0.0f);
+    // ray cone of the pixel (texture level of detail): spread angle, and the camera +
+    // specular path length so far (the loop ends at the first rough surface)
+    const float cone_angle = 2.0f * length(cam.up) / (float)film_h;
+    float cone = 0.0f;
     for (int depth = 0; depth < max_depth; ++depth) {
         smp.dim = 2u + 4u * (uint)depth;
         Hit hit;
@@ -117,7 +121,8 @@ __kernel void photon_gather(
         }
         L += beta * surface_emission(&sd, &s, wo);
         Material m = material_load(sd.materials, s.material);
-        material_apply_texture(&sd, &m, &s);
+        cone += hit.t;
+        material_apply_texture(&sd, &m, &s, cone_footprint(cone_angle * cone, ray.d, s.ng));
         if (depth == 0) aov1 = (float4)(material_albedo(&m), 1.0f);
         int front = dot(s.ng, wo) > 0.0f;
         float3 ng = front ? s.ng : -s.ng;

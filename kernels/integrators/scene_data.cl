@@ -12,9 +12,10 @@
 //   light_table float2 per light: the alias table of the selection pmf (Walker/Vose):
 //               (probability of keeping column i, alias index as int bits)
 //   tri_ng      float4 per triangle: unit geometric normal, w = 1 where shading normals exist
-//   tri_uvs     float2 x3 per triangle: texture coordinates of p0 p1 p2 (read only on
+//   tri_uvs     float x8 per triangle: texture coordinates (u, v) of p0 p1 p2, then the
+//               (u, v) units per world unit, sqrt(uv area / area), and 0 (read only on
 //               primitives flagged textured)
-//   texels, tex_info: the textures (textures/texture_lookup.cl)
+//   texels, tex_info, tex_levels: the textures (textures/texture_lookup.cl)
 //   tables      lane tables (worker/scene_compile.py: lane_tables): the same light,
 //               alias and material data by field, LANE_TABLE_W columns per row, for
 //               scenes with at most LANE_TABLE_W lights (materials): a packet reads a
@@ -50,6 +51,7 @@ typedef struct {
     __global const float* tri_uvs;
     __global const float4* texels;
     __global const float4* tex_info;
+    __global const float4* tex_levels;
     int n_lights;
     int env_light;
     int n_materials;
@@ -93,6 +95,7 @@ typedef struct {
     __global const float* restrict sd_tri_uvs,                                   \
     __global const float4* restrict sd_texels,                                   \
     __global const float4* restrict sd_tex_info,                                 \
+    __global const float4* restrict sd_tex_levels,                               \
     int sd_n_lights, int sd_env_light, int sd_n_materials
 
 #define SCENE_DATA_INIT(sd)                                                       \
@@ -104,6 +107,7 @@ typedef struct {
     sd.light_table = sd_light_table; sd.n_lights = sd_n_lights;                   \
     sd.tri_ng = sd_tri_ng; sd.tables = sd_tables;                                 \
     sd.tri_uvs = sd_tri_uvs; sd.texels = sd_texels; sd.tex_info = sd_tex_info;    \
+    sd.tex_levels = sd_tex_levels;                                                \
     sd.env_light = sd_env_light; sd.n_materials = sd_n_materials
 
 // A surface point seen by a ray.
@@ -116,6 +120,7 @@ typedef struct {
     li emission;  // index in emissions, or -1
     li flags;
     lv2 uv;       // texture coordinates: set where flags has PRIM_FLAG_TEXTURED, else 0
+    lf uvd;       // (u, v) units per world unit around p (the same lanes)
 } Surface;
 
 // The surface of a hit at distance t along o + t d: prim >= 0 a triangle (u, v
@@ -170,26 +175,33 @@ inline Surface surface_at_hit(const SceneData* sd, lv3 o, lv3 d, lf t, lf u, lf 
     s.emission = info.z;
     s.flags = info.w;
     s.uv = v2(LF(0.0f), LF(0.0f));
+    s.uvd = LF(0.0f);
     const li textured = (info.w & PRIM_FLAG_TEXTURED) != 0;
     if (lany(textured)) {
-        // triangles: the barycentric blend of the vertices' (u, v); spheres: from the normal
-        const li i6 = sph ? LI(0) : 6 * prim;
+        // triangles: the barycentric blend of the vertices' (u, v); spheres: from the normal,
+        // with u running 2 pi r and v pi r of the sphere
+        const li i8 = sph ? LI(0) : 8 * prim;
         const lf b0 = 1.0f - u - v;
-        const lf tu = b0 * gather_f(sd->tri_uvs, i6) + u * gather_f(sd->tri_uvs, i6 + 2) + v * gather_f(sd->tri_uvs, i6 + 4);
-        const lf tv = b0 * gather_f(sd->tri_uvs, i6 + 1) + u * gather_f(sd->tri_uvs, i6 + 3) + v * gather_f(sd->tri_uvs, i6 + 5);
-        lv2 suv = sphere_uv(v3_sel((info.w & PRIM_FLAG_FLIPPED) != 0, v3_neg(s.ng), s.ng));
+        const lf tu = b0 * gather_f(sd->tri_uvs, i8) + u * gather_f(sd->tri_uvs, i8 + 2) + v * gather_f(sd->tri_uvs, i8 + 4);
+        const lf tv = b0 * gather_f(sd->tri_uvs, i8 + 1) + u * gather_f(sd->tri_uvs, i8 + 3) + v * gather_f(sd->tri_uvs, i8 + 5);
+        const lf tri_uvd = gather_f(sd->tri_uvs, i8 + 6);
+        const lv2 suv = sphere_uv(v3_sel((info.w & PRIM_FLAG_FLIPPED) != 0, v3_neg(s.ng), s.ng));
+        lf sph_uvd = LF(0.0f);
+        if (lany(sph)) sph_uvd = sph ? 0.22507908f / gather_f4(sd->spheres, sph ? -prim - 1 : LI(0)).w : sph_uvd;  // 1/(pi sqrt2 r)
         s.uv = v2(textured ? (sph ? suv.x : tu) : LF(0.0f), textured ? (sph ? suv.y : tv) : LF(0.0f));
+        s.uvd = textured ? (sph ? sph_uvd : tri_uvd) : LF(0.0f);
     }
     return s;
 }
 
-// A material's textured reflectance at surface s: p1 holds the texture index + 1 (0:
-// none); a Blinn-Phong kd texture is clamped to 1 - ks (c1; 0 for diffuse).
-inline void material_apply_texture(const SceneData* sd, Material* m, const Surface* s) {
+// A material's textured reflectance at surface s, for a ray-cone footprint `footprint`
+// world units wide on the surface (0: the finest mip level): p1 holds the texture index
+// + 1 (0: none); a Blinn-Phong kd texture is clamped to 1 - ks (c1; 0 for diffuse).
+inline void material_apply_texture(const SceneData* sd, Material* m, const Surface* s, lf footprint) {
     const li tex = lf_to_li(m->p1) - 1;
     const li has = tex >= 0;
     if (lany(has)) {
-        lv3 c = texture_eval(sd->texels, sd->tex_info, has ? tex : LI(0), s->uv);
+        lv3 c = texture_eval(sd->texels, sd->tex_info, sd->tex_levels, has ? tex : LI(0), s->uv, footprint * s->uvd);
         c = v3(lf_min(c.x, 1.0f - m->c1.x), lf_min(c.y, 1.0f - m->c1.y), lf_min(c.z, 1.0f - m->c1.z));
         m->c0 = v3_sel(has, c, m->c0);
     }
@@ -206,6 +218,13 @@ inline lv3 surface_emission(const SceneData* sd, const Surface* s, lv3 w) {
     lv3 Le = v3_splat(LF(0.0f));
     if (lany(emits)) Le = v3_sel(emits, gather_f3(sd->emissions, emits ? s->emission : LI(0)), Le);
     return Le;
+}
+
+// The world width on a surface of a ray cone `width` wide where it meets it along d
+// (unit) at geometric normal ng: width / |cos|, bounded at grazing angles.
+inline lf cone_footprint(lf width, lv3 d, lv3 ng) {
+    const lf c = lf_abs(v3_dot(d, ng));
+    return width / (c > 0.01f ? c : LF(0.01f));
 }
 
 // Offset a ray origin off the surface along the geometric normal, to the side of w.

@@ -79,11 +79,11 @@ inline float3 volume_normal(const VolumeGrid* g, float3 p, float4 a0, float4 a1,
 
 // Radiance leaving an opaque surface toward the eye (see the header).
 inline float3 surface_radiance(const SceneGeometry* geo, const SceneData* sd, const Ray* ray, const Surface* s,
-                               Sampler* smp, float3* albedo) {
+                               float footprint, Sampler* smp, float3* albedo) {
     float3 wo = -ray->d;
     float3 L = surface_emission(sd, s, wo);
     Material m = material_load(sd->materials, s->material);
-    material_apply_texture(sd, &m, s);
+    material_apply_texture(sd, &m, s, footprint);
     *albedo = material_albedo(&m);
     if (material_is_delta(&m)) {
         m.type = MAT_DIFFUSE;
@@ -233,7 +233,9 @@ __kernel void volume_render(
         if (!depth_set) aov0 = (float4)(hit.t * depth_scale, s.ns);
         if (!terminated) {
             float3 a_s;
-            float3 Ls = surface_radiance(&geo, &sd, &ray, &s, &smp, &a_s);
+            // the pixel's ray cone where it meets the surface (texture level of detail)
+            float footprint = cone_footprint(2.0f * length(cam.up) / (float)film_h * hit.t, ray.d, s.ng);
+            float3 Ls = surface_radiance(&geo, &sd, &ray, &s, footprint, &smp, &a_s);
             C += (1.0f - A) * Ls;
             albedo += (1.0f - A) * a_s;
         }

@@ -1,15 +1,23 @@
 // Texture lookup: the reflectance of a textured material at a surface's (u, v)
 // (service/scene/textures.py is the manual; worker/texture_atlas.py packs them).
 //
-//   texels    float4 per texel, linear RGB (w unused), every texture's rows top
-//             first, one texture after another
-//   tex_info  float4 x2 per texture: (offset, width, height, flags) as int bits,
-//             (scale u, scale v, 0, 0)
-// flags: bit 0 nearest (else bilinear).
+//   texels      float4 per texel, linear RGB (w unused): every mip level of every
+//               texture, rows top first
+//   tex_info    float4 x2 per texture: (offset, width, height, flags) as int bits,
+//               (scale u, scale v, first level row as int bits, 0)
+//   tex_levels  float4 per mip level: (offset, width, height, 0) as int bits;
+//               level 0 is the image, each next one half the size (box filtered)
+// flags: bit 0 nearest (else bilinear), bits 8-15 the number of mip levels.
 //
 // The lookup point (su u, sv v) repeats outside [0, 1); texel row 0 is v = 1 (the
 // top of the picture, as OBJ texture coordinates run). Bilinear filtering wraps
 // around the edges, as the repetition does.
+//
+// Mip level (the notes, section 6): D = log2 L, with L the footprint's width in
+// texels of level 0, blended linearly between levels floor(D) and floor(D) + 1.
+// The footprint comes from a ray cone (the integrators: the pixel's spread angle
+// times the distance along camera and specular segments, over |cos| at the hit,
+// times the surface's (u, v) units per world unit); 0 selects level 0.
 // Lane-generic (core/lanes.cl).
 #ifndef TEXTURES_TEXTURE_LOOKUP_CL
 #define TEXTURES_TEXTURE_LOOKUP_CL
@@ -24,6 +32,16 @@ inline lf lf_floor(lf x) {
     return t > x ? t - 1.0f : t;
 }
 
+// log2(x) for normal x > 0: the exponent, and ln of the mantissa in [1, 2) by a quartic
+// (|error| < 1e-4: far below what a mip level needs).
+inline lf lf_log2(lf x) {
+    const li bits = lf_as_li(x);
+    const lf e = li_to_lf(((bits >> 23) & 255) - 127);
+    const lf m = li_as_lf((bits & 0x007FFFFF) | 0x3F800000);
+    const lf ln_m = -1.7417939f + m * (2.8212026f + m * (-1.4699568f + m * (0.44717955f - 0.056570851f * m)));
+    return e + 1.44269504f * ln_m;
+}
+
 // i mod n for i in [-n, 2n).
 inline li tex_wrap(li i, li n) { return i < 0 ? i + n : (i >= n ? i - n : i); }
 
@@ -31,39 +49,65 @@ inline lv3 tex_texel(__global const float4* texels, li offset, li w, li x, li y)
     return gather_f3(texels, offset + y * w + x);
 }
 
-// The RGB of texture `tex` (valid in every lane) at (u, v).
-inline lv3 texture_eval(__global const float4* texels, __global const float4* info, li tex, lv2 uv) {
+// The texel of an offset x w x h image that holds (s, t) in [0, 1)^2.
+inline lv3 tex_nearest(__global const float4* texels, li offset, li w, li h, lf s, lf t) {
+    li x = lf_to_li(s * li_to_lf(w)), y = lf_to_li((1.0f - t) * li_to_lf(h));
+    x = x >= w ? w - 1 : x;
+    y = y >= h ? h - 1 : y;
+    return tex_texel(texels, offset, w, x, y);
+}
+
+// The bilinear blend of the four texel centres around (s, t) in [0, 1)^2, wrapping.
+inline lv3 tex_bilinear(__global const float4* texels, li offset, li w, li h, lf s, lf t) {
+    // texel space: x right from the left edge, y down from the top (v = 1)
+    const lf px = s * li_to_lf(w) - 0.5f, py = (1.0f - t) * li_to_lf(h) - 0.5f;
+    const lf fx0 = lf_floor(px), fy0 = lf_floor(py);
+    const lf wx = px - fx0, wy = py - fy0;
+    const li x0 = tex_wrap(lf_to_li(fx0), w), y0 = tex_wrap(lf_to_li(fy0), h);
+    const li x1 = tex_wrap(x0 + 1, w), y1 = tex_wrap(y0 + 1, h);
+    const lv3 c00 = tex_texel(texels, offset, w, x0, y0), c10 = tex_texel(texels, offset, w, x1, y0);
+    const lv3 c01 = tex_texel(texels, offset, w, x0, y1), c11 = tex_texel(texels, offset, w, x1, y1);
+    const lv3 top = v3_add(v3_scale(c00, 1.0f - wx), v3_scale(c10, wx));
+    const lv3 bottom = v3_add(v3_scale(c01, 1.0f - wx), v3_scale(c11, wx));
+    return v3_add(v3_scale(top, 1.0f - wy), v3_scale(bottom, wy));
+}
+
+inline lv3 tex_level_bilinear(__global const float4* texels, __global const float4* levels, li level, lf s, lf t) {
+    const lv4 l = gather_f4(levels, level);
+    return tex_bilinear(texels, lf_as_li(l.x), lf_as_li(l.y), lf_as_li(l.z), s, t);
+}
+
+// The RGB of texture `tex` (valid in every lane) at (u, v), for a footprint `width`
+// (u, v) units wide (0: level 0).
+inline lv3 texture_eval(__global const float4* texels, __global const float4* info, __global const float4* levels,
+                        li tex, lv2 uv, lf width) {
     const lv4 a = gather_f4(info, 2 * tex);
     const lv4 b = gather_f4(info, 2 * tex + 1);
     const li offset = lf_as_li(a.x), w = lf_as_li(a.y), h = lf_as_li(a.z), flags = lf_as_li(a.w);
     lf s = uv.x * b.x, t = uv.y * b.y;
     s = s - lf_floor(s);
     t = t - lf_floor(t);
-    // texel space: x right from the left edge, y down from the top (v = 1)
-    const lf px = s * li_to_lf(w), py = (1.0f - t) * li_to_lf(h);
     const li nearest = (flags & TEX_FLAG_NEAREST) != 0;
-    lv3 c;
-    if (lall(nearest)) {
-        li x = lf_to_li(px), y = lf_to_li(py);
-        x = x >= w ? w - 1 : x;
-        y = y >= h ? h - 1 : y;
-        c = tex_texel(texels, offset, w, x, y);
-    } else {
-        // bilinear between the four texel centres around (px, py)
-        const lf fx0 = lf_floor(px - 0.5f), fy0 = lf_floor(py - 0.5f);
-        const lf fx = px - 0.5f - fx0, fy = py - 0.5f - fy0;
-        li x0 = tex_wrap(lf_to_li(fx0), w), y0 = tex_wrap(lf_to_li(fy0), h);
-        li x1 = tex_wrap(x0 + 1, w), y1 = tex_wrap(y0 + 1, h);
-        // nearest lanes of a mixed packet: the texel that holds (px, py), with full weight
-        const li xn = lf_to_li(px), yn = lf_to_li(py);
-        x0 = nearest ? (xn >= w ? w - 1 : xn) : x0;
-        y0 = nearest ? (yn >= h ? h - 1 : yn) : y0;
-        const lf wx = nearest ? LF(0.0f) : fx, wy = nearest ? LF(0.0f) : fy;
-        const lv3 c00 = tex_texel(texels, offset, w, x0, y0), c10 = tex_texel(texels, offset, w, x1, y0);
-        const lv3 c01 = tex_texel(texels, offset, w, x0, y1), c11 = tex_texel(texels, offset, w, x1, y1);
-        const lv3 top = v3_add(v3_scale(c00, 1.0f - wx), v3_scale(c10, wx));
-        const lv3 bottom = v3_add(v3_scale(c01, 1.0f - wx), v3_scale(c11, wx));
-        c = v3_add(v3_scale(top, 1.0f - wy), v3_scale(bottom, wy));
+    lv3 c = v3_splat(LF(0.0f));
+    if (lany(nearest)) c = tex_nearest(texels, offset, w, h, s, t);
+    const li smooth = !nearest;
+    if (lany(smooth)) {
+        // D = log2 of the footprint in level-0 texels, in [0, levels - 1]
+        const li n_levels = (flags >> 8) & 255;
+        const lf texels_wide = width * lf_sqrt(li_to_lf(w * h) * lf_abs(b.x * b.y));
+        lf D = texels_wide > 1.0f ? lf_log2(texels_wide) : LF(0.0f);
+        const lf top = li_to_lf(n_levels - 1);
+        D = D < top ? D : top;
+        const li l0 = lf_to_li(D);
+        const lf f = D - li_to_lf(l0);
+        const li first = lf_as_li(b.z);
+        lv3 cs = tex_level_bilinear(texels, levels, first + l0, s, t);
+        const li blend = smooth & (f > 0.0f);
+        if (lany(blend)) {
+            const lv3 c1 = tex_level_bilinear(texels, levels, first + (blend ? l0 + 1 : l0), s, t);
+            cs = v3_add(v3_scale(cs, 1.0f - f), v3_scale(c1, f));
+        }
+        c = v3_sel(smooth, cs, c);
     }
     return c;
 }

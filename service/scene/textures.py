@@ -17,6 +17,15 @@ Both take ``scale`` = (su, sv): the lookup is at (su·u, sv·v), repeating outsi
 [0, 1) (``scale: [4, 4]`` tiles an image four times each way), and ``filter``:
 ``bilinear`` (the default for images) or ``nearest`` (the checkerboard's).
 
+A ``bilinear`` texture is mipmapped (graphics notes, section 6): the level is
+D = log2 L, L the width in texels of the pixel's footprint on the surface,
+blended linearly between the two nearest levels, each looked up bilinearly.
+The footprint is a ray cone's: the pixel's spread angle times the length of the
+camera ray and the mirror / glass segments after it, over |cos| at the hit.
+Past the first rough bounce (and for photons) the finest level is used. So a
+texture seen from far away, or tiled many times, is averaged over each pixel
+instead of aliasing; ``nearest`` textures are never averaged.
+
 (u, v) per shape: meshes carry them per vertex (inline ``uvs``, or the OBJ/PLY
 file's texture coordinates; a mesh without them has (0, 0) everywhere);
 rectangles, quads and each box face run (0, 0) → (1, 1) over their corners in
