@@ -3456,6 +3456,11 @@ components:
           - type: 'null'
           default: null
           description: gradient Blinn-Phong lighting
+        shadows:
+          default: true
+          description: the volume's opacity shadows the opaque surfaces' light
+          title: Shadows
+          type: boolean
       required:
       - transfer
       - step

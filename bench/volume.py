@@ -11,8 +11,10 @@ samples per second (Msamples/s), the volume samples — ray-marching steps,
 each a trilinear fetch and a transfer-function lookup — per second
 (Msteps/s, counted by the kernel itself), both per wall second and per CPU
 second (the whole process, PoCL's threads included), and the steps per
-camera sample. All figures are rates measured in this run; the PoCL that ran
-is printed first.
+camera sample. Steps are counted along camera rays only: the shadow rays that
+carry the light of opaque surfaces through the volume (``volume.shadows``, on in
+volume-shells) march it too, and their time is in the rates. All figures are
+rates measured in this run; the PoCL that ran is printed first.
 """
 
 from __future__ import annotations

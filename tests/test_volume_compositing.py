@@ -10,7 +10,9 @@
 * Early ray termination at opacity θ changes a sample by at most (1 − θ)
   times the largest radiance any source can contribute.
 * An opaque box half inside the volume ends the march at its depth: samples
-  match a march truncated there plus the box's closed-form direct lighting.
+  match a march truncated there plus the box's closed-form direct lighting,
+  times the volume's transmittance toward the light (the numpy march of the
+  shadow ray), or without it when ``shadows`` is false.
 * Empty-space skipping (4³ blocks whose densities all map to opacity 0) changes
   no sample, and the block density ranges cover every trilinear footprint.
 """
@@ -135,6 +137,8 @@ def test_opaque_box_ends_the_march_at_its_depth(device, tmp_path):
         lights=[{"type": "point", "position": light_pos.tolist(), "intensity": I}],
     )
     out = device_samples(d, grid, tmp_path)
+    d["volume"]["shadows"] = False
+    unshadowed = device_samples(d, grid, tmp_path)["radiance"][0]
     scene = out["scene"]
     march = Marcher(scene, grid)
     o, dirs = camera_rays(scene, out["film"][0])
@@ -142,6 +146,8 @@ def test_opaque_box_ends_the_march_at_its_depth(device, tmp_path):
     hit = (t_in <= t_out) & (t_in > 0)
     got = out["radiance"][0]
     want = np.zeros_like(got)
+    want_unshadowed = np.zeros_like(got)
+    shadowed = 0
     for y in range(20):
         for x in range(24):
             if hit[y, x]:
@@ -158,14 +164,20 @@ def test_opaque_box_ends_the_march_at_its_depth(device, tmp_path):
                 cos = max(0.0, n @ wl / math.sqrt(dist2))
                 Ls = rho / math.pi * I * cos / dist2
                 rgb, alpha = march.ray(o[y, x], dirs[y, x], t_end=t, background=(Ls, Ls, Ls))
+                want_unshadowed[y, x] = (*rgb, 1.0)
+                # the light reaches p through the volume: times its transmittance along p -> light
+                T = 1.0 - march.ray(p, wl / math.sqrt(dist2), t_end=math.sqrt(dist2))[1] if cos > 0 else 1.0
+                shadowed += T < 0.9
+                rgb, alpha = march.ray(o[y, x], dirs[y, x], t_end=t, background=(Ls * T, Ls * T, Ls * T))
                 want[y, x] = (*rgb, 1.0)
             else:
                 rgb, alpha = march.ray(o[y, x], dirs[y, x], background=(0.0, 0.0, 0.0))
-                want[y, x] = (*rgb, alpha)
-    assert hit.sum() > 60 and (~hit).sum() > 60
+                want[y, x] = want_unshadowed[y, x] = (*rgb, alpha)
+    assert hit.sum() > 60 and (~hit).sum() > 60 and shadowed > 30
     # pixels where the box starts inside the volume: the march really was cut short
     assert (want[hit][:, 3] == 1.0).all()
-    np.testing.assert_allclose(got, want, atol=2e-5, rtol=0)
+    np.testing.assert_allclose(got, want, atol=2e-5, rtol=0)  # 2.4e-6 here
+    np.testing.assert_allclose(unshadowed, want_unshadowed, atol=2e-5, rtol=0)
     # the depth AOV of box pixels whose volume part stays below 1/2 opacity is the box's depth
     fwd = np.asarray(scene.camera.target) - np.asarray(scene.camera.eye)
     fwd /= np.linalg.norm(fwd)

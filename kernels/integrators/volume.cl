@@ -14,8 +14,10 @@
 //   stopping once A >= termination (early ray termination).
 // Behind the volume: an opaque surface (coverage 1) shaded by its own emission
 // plus one light sample of next-event estimation (shadow ray against the
-// surfaces; the volume casts no shadows), or a headlight when the scene has no
-// lights; delta materials shade as diffuse of their albedo. A ray that meets
+// surfaces, and through the volume: times its transmittance prod (1 - alpha_k)
+// over the same segments at their midpoints, unless `shadows` is 0), or a
+// headlight when the scene has no lights; delta materials shade as diffuse of
+// their albedo. (The volume's own gradient shading is not shadowed.) A ray that meets
 // no surface adds the environment radiance and has coverage A.
 // AOVs: depth and normal where A first reaches 1/2 (gradient normal facing
 // the viewer), else the surface's; albedo = the composited unshaded colour.
@@ -77,9 +79,90 @@ inline float3 volume_normal(const VolumeGrid* g, float3 p, float4 a0, float4 a1,
     return dot(n, v) < 0.0f ? -n : n;
 }
 
+// The volume as the marches see it: grid, transfer function, world -> voxel map.
+typedef struct {
+    VolumeGrid g;
+    TransferTable tf;
+    Occupancy occ;
+    float4 w2v0, w2v1, w2v2;
+    float density_scale, step, inv_reference_step;
+    int skip_empty;
+    int shadows;
+} VolumeMedium;
+
+// The segments of one ray o + t d (world t) through the grid's box up to t_end,
+// sampled at the fraction u of each; empty 4^3 blocks are jumped over.
+typedef struct {
+    float3 ov, dv, inv_dv;   // the ray in voxel-centre coordinates
+    float t0, t1, u;
+    int k, n_seg;
+} VolumeMarch;
+
+inline int march_begin(VolumeMarch* m, const VolumeMedium* vm, float3 o, float3 d, float t_end, float u) {
+    m->ov = (float3)(dot(vm->w2v0.xyz, o) + vm->w2v0.w, dot(vm->w2v1.xyz, o) + vm->w2v1.w, dot(vm->w2v2.xyz, o) + vm->w2v2.w);
+    m->dv = (float3)(dot(vm->w2v0.xyz, d), dot(vm->w2v1.xyz, d), dot(vm->w2v2.xyz, d));
+    m->inv_dv = (float3)(1.0f / (fabs(m->dv.x) > 1e-30f ? m->dv.x : 1e-30f),
+                         1.0f / (fabs(m->dv.y) > 1e-30f ? m->dv.y : 1e-30f),
+                         1.0f / (fabs(m->dv.z) > 1e-30f ? m->dv.z : 1e-30f));
+    m->u = u;
+    m->k = m->n_seg = 0;
+    float3 lo = (float3)(-0.5f), hi = vm->g.hi + 0.5f;
+    if (!box_span(m->ov, m->dv, lo, hi, &m->t0, &m->t1)) return 0;
+    m->t0 = fmax(m->t0, 0.0f);
+    m->t1 = fmin(m->t1, t_end);
+    if (!(m->t1 > m->t0)) return 0;
+    float span = (m->t1 - m->t0) / vm->step;
+    int n_seg = (int)span;
+    if ((float)n_seg < span) n_seg += 1;
+    m->n_seg = n_seg > VOLUME_MAX_SEGMENTS ? VOLUME_MAX_SEGMENTS : n_seg;
+    return 1;
+}
+
+// The next sample that may be visible: its world t, its segment's length, its voxel
+// position and the segment's opacity; 0 when the march is over.
+inline int march_next(VolumeMarch* m, const VolumeMedium* vm, float* t, float* len, float3* p, float4* c,
+                      float* alpha) {
+    while (m->k < m->n_seg) {
+        float ts = m->t0 + (float)m->k * vm->step;
+        *len = fmin(vm->step, m->t1 - ts);
+        *t = ts + m->u * *len;
+        *p = m->ov + *t * m->dv;
+        int3 blk;
+        if (vm->skip_empty && !block_occupied(&vm->g, &vm->occ, *p, &blk)) {
+            // Jump to (at most one step before) the sample that leaves the block; the
+            // landing sample is checked again, so rounding can never skip a visible one.
+            float ahead = (block_exit(&vm->occ, blk, m->ov, m->inv_dv) - m->t0) / vm->step - m->u;
+            int next = ahead < (float)m->n_seg ? (int)ahead : m->n_seg;
+            m->k = next > m->k ? next : m->k + 1;
+            continue;
+        }
+        ++m->k;
+        *c = transfer_lookup(&vm->tf, vm->density_scale * grid_trilinear(&vm->g, *p));
+        if (c->w <= 0.0f) continue;
+        *alpha = opacity_correct(c->w, *len < vm->step ? *len * vm->inv_reference_step : vm->step * vm->inv_reference_step);
+        return 1;
+    }
+    return 0;
+}
+
+// Transmittance of the volume along o + t d (d unit) for t < tmax: prod (1 - alpha_k)
+// at the segments' midpoints; 0 once it falls below 1e-4.
+inline float volume_transmittance(const VolumeMedium* vm, float3 o, float3 d, float tmax) {
+    VolumeMarch m;
+    if (!vm->shadows || !march_begin(&m, vm, o, d, tmax, 0.5f)) return 1.0f;
+    float T = 1.0f, t, len, alpha;
+    float3 p;
+    float4 c;
+    while (march_next(&m, vm, &t, &len, &p, &c, &alpha)) {
+        T *= 1.0f - alpha;
+        if (T < 1e-4f) return 0.0f;
+    }
+    return T;
+}
+
 // Radiance leaving an opaque surface toward the eye (see the header).
-inline float3 surface_radiance(const SceneGeometry* geo, const SceneData* sd, const Ray* ray, const Surface* s,
-                               float footprint, Sampler* smp, float3* albedo) {
+inline float3 surface_radiance(const SceneGeometry* geo, const SceneData* sd, const VolumeMedium* vm, const Ray* ray,
+                               const Surface* s, float footprint, Sampler* smp, float3* albedo) {
     float3 wo = -ray->d;
     float3 L = surface_emission(sd, s, wo);
     Material m = material_load(sd->materials, s->material);
@@ -108,8 +191,10 @@ inline float3 surface_radiance(const SceneGeometry* geo, const SceneData* sd, co
     float3 wi_l, f;
     Ray shadow;
     if (nee_sample(sd, &m, s->p, ng, tt, tb, ns, wo_l, u1d.x, u2, &ls, &wi_l, &f, &shadow.o, &shadow.d, &shadow.tmax) &&
-        !scene_occluded(geo, &shadow))
-        L += f * ls.Le / ls.pdf;
+        !scene_occluded(geo, &shadow)) {
+        float dl = length(shadow.d);
+        L += f * ls.Le / ls.pdf * volume_transmittance(vm, shadow.o, shadow.d / dl, shadow.tmax * dl);
+    }
     return L;
 }
 
@@ -124,7 +209,7 @@ __kernel void volume_render(
     float density_scale, float step, float inv_reference_step, float termination,
     int shading, float4 shade_params,             // ambient, kd, ks, exponent
     __global const float4* restrict vlights, int n_vlights,
-    __global const uchar* restrict occ_data, int4 occ_dims, int skip_empty,
+    __global const uchar* restrict occ_data, int4 occ_dims, int skip_empty, int shadows,
     __global float4* restrict out_radiance,       // rgb, coverage
     __global float2* restrict out_film,           // film position in pixels
     __global float4* restrict out_aov0,           // depth, normal xyz
@@ -151,20 +236,16 @@ __kernel void volume_render(
     int surface = scene_intersect(&geo, &ray, &hit);
     float t_end = surface ? hit.t : RAY_TMAX_F;
 
-    VolumeGrid g = grid_make(grid_data, grid_dims);
-    TransferTable tf;
-    tf.table = tf_table; tf.n = tf_n; tf.d0 = tf_d0; tf.scale = tf_scale;
+    VolumeMedium vm;
+    vm.g = grid_make(grid_data, grid_dims);
+    vm.tf.table = tf_table; vm.tf.n = tf_n; vm.tf.d0 = tf_d0; vm.tf.scale = tf_scale;
+    vm.occ.occ = occ_data; vm.occ.bnx = occ_dims.x; vm.occ.bny = occ_dims.y; vm.occ.bnz = occ_dims.z;
+    vm.w2v0 = w2v0; vm.w2v1 = w2v1; vm.w2v2 = w2v2;
+    vm.density_scale = density_scale; vm.step = step; vm.inv_reference_step = inv_reference_step;
+    vm.skip_empty = skip_empty; vm.shadows = shadows;
     VolumeShade sh;
     sh.ambient = shade_params.x; sh.kd = shade_params.y; sh.ks = shade_params.z; sh.exponent = shade_params.w;
     sh.lights = vlights; sh.n_lights = n_vlights;
-    Occupancy occ;
-    occ.occ = occ_data; occ.bnx = occ_dims.x; occ.bny = occ_dims.y; occ.bnz = occ_dims.z;
-
-    // The ray in voxel-centre coordinates: t stays the world distance along it.
-    float3 ov = (float3)(dot(w2v0.xyz, ray.o) + w2v0.w, dot(w2v1.xyz, ray.o) + w2v1.w, dot(w2v2.xyz, ray.o) + w2v2.w);
-    float3 dv = (float3)(dot(w2v0.xyz, ray.d), dot(w2v1.xyz, ray.d), dot(w2v2.xyz, ray.d));
-    float3 lo = (float3)(-0.5f);
-    float3 hi = (float3)((float)grid_dims.x - 0.5f, (float)grid_dims.y - 0.5f, (float)grid_dims.z - 0.5f);
 
     float3 C = (float3)(0.0f);
     float3 albedo = (float3)(0.0f);
@@ -172,57 +253,29 @@ __kernel void volume_render(
     float4 aov0 = (float4)(0.0f);
     int depth_set = 0;
     int marched = 0;
-    float t0, t1;
-    if (box_span(ov, dv, lo, hi, &t0, &t1)) {
-        t0 = fmax(t0, 0.0f);
-        t1 = fmin(t1, t_end);
-        if (t1 > t0) {
-            float span = (t1 - t0) / step;
-            int n_seg = (int)span;
-            if ((float)n_seg < span) n_seg += 1;
-            if (n_seg > VOLUME_MAX_SEGMENTS) n_seg = VOLUME_MAX_SEGMENTS;
-            float r_full = step * inv_reference_step;
-            float3 inv_dv = (float3)(1.0f / (fabs(dv.x) > 1e-30f ? dv.x : 1e-30f),
-                                     1.0f / (fabs(dv.y) > 1e-30f ? dv.y : 1e-30f),
-                                     1.0f / (fabs(dv.z) > 1e-30f ? dv.z : 1e-30f));
-            int k = 0;
-            while (k < n_seg) {
-                float ts = t0 + (float)k * step;
-                float len = fmin(step, t1 - ts);
-                float t = ts + u_offset * len;
-                float3 p = ov + t * dv;
-                int3 blk;
-                if (skip_empty && !block_occupied(&g, &occ, p, &blk)) {
-                    // Jump to (at most one step before) the sample that leaves the block; the
-                    // landing sample is checked again, so rounding can never skip a visible one.
-                    float ahead = (block_exit(&occ, blk, ov, inv_dv) - t0) / step - u_offset;
-                    int next = ahead < (float)n_seg ? (int)ahead : n_seg;
-                    k = next > k ? next : k + 1;
-                    continue;
-                }
-                ++k;
-                float d = density_scale * grid_trilinear(&g, p);
-                float4 c = transfer_lookup(&tf, d);
-                if (c.w <= 0.0f) continue;
-                float alpha = opacity_correct(c.w, len < step ? len * inv_reference_step : r_full);
-                float3 rgb = c.xyz;
-                float3 col = rgb;
-                float3 n = (float3)(0.0f);
-                int need_normal = !depth_set && A + (1.0f - A) * alpha >= VOLUME_DEPTH_OPACITY;
-                if (shading || need_normal) n = volume_normal(&g, p, w2v0, w2v1, w2v2, v);
-                if (shading) col = volume_shade(&sh, rgb, ray.o + t * ray.d, n, v);
-                float w = (1.0f - A) * alpha;
-                C += w * col;
-                albedo += w * rgb;
-                A += w;
-                if (need_normal) {
-                    aov0 = (float4)(t * depth_scale, n);
-                    depth_set = 1;
-                }
-                if (A >= termination) break;
+    VolumeMarch m;
+    if (march_begin(&m, &vm, ray.o, ray.d, t_end, u_offset)) {
+        float t, len, alpha;
+        float3 p;
+        float4 c;
+        while (march_next(&m, &vm, &t, &len, &p, &c, &alpha)) {
+            float3 rgb = c.xyz;
+            float3 col = rgb;
+            float3 n = (float3)(0.0f);
+            int need_normal = !depth_set && A + (1.0f - A) * alpha >= VOLUME_DEPTH_OPACITY;
+            if (shading || need_normal) n = volume_normal(&vm.g, p, w2v0, w2v1, w2v2, v);
+            if (shading) col = volume_shade(&sh, rgb, ray.o + t * ray.d, n, v);
+            float w = (1.0f - A) * alpha;
+            C += w * col;
+            albedo += w * rgb;
+            A += w;
+            if (need_normal) {
+                aov0 = (float4)(t * depth_scale, n);
+                depth_set = 1;
             }
-            marched = k;
+            if (A >= termination) break;
         }
+        marched = m.k;
     }
 
     int terminated = A >= termination;
@@ -235,7 +288,7 @@ __kernel void volume_render(
             float3 a_s;
             // the pixel's ray cone where it meets the surface (texture level of detail)
             float footprint = cone_footprint(2.0f * length(cam.up) / (float)film_h * hit.t, ray.d, s.ng);
-            float3 Ls = surface_radiance(&geo, &sd, &ray, &s, footprint, &smp, &a_s);
+            float3 Ls = surface_radiance(&geo, &sd, &vm, &ray, &s, footprint, &smp, &a_s);
             C += (1.0f - A) * Ls;
             albedo += (1.0f - A) * a_s;
         }

@@ -43,7 +43,12 @@ their depth and are composited behind the volume.
 gradient (central differences, normal = −∇d turned toward the viewer):
 ``rgb·ambient + Σ_lights E·(kd·rgb·max(N·L, 0) + ks·max(N·H, 0)^exponent)``,
 with ``E = I/d²`` for each point light of the scene, or, when the scene has no
-point light, a headlight (``E = 1`` from the eye). The volume casts no shadows.
+point light, a headlight (``E = 1`` from the eye); this shading is not shadowed.
+
+``shadows`` (default true): the light an opaque surface receives from next-event
+estimation passes through the volume, times its transmittance ``Π (1 − α_k)``
+over the marching segments along the shadow ray (sampled at their midpoints),
+so a volume casts shadows on the surfaces; false lets the light through.
 """
 
 from __future__ import annotations
@@ -203,6 +208,7 @@ class Volume(ContractModel):
     density_scale: float = Field(default=1.0, gt=0.0, description="density = density_scale * grid value")
     early_termination: float = Field(default=0.99, gt=0.0, le=1.0, description="stop at this accumulated opacity")
     shading: VolumeShading | None = Field(default=None, description="gradient Blinn-Phong lighting")
+    shadows: bool = Field(default=True, description="the volume's opacity shadows the opaque surfaces' light")
 
     @model_validator(mode="after")
     def _check(self, info: ValidationInfo) -> "Volume":

@@ -161,6 +161,7 @@ class VolumeCompositor:
             i32(1 if shade else 0), shade_params,
             self.lights_buf, i32(len(scene.point_lights())),
             self.occ_buf, np.array([bx, by, bz, 0], np.int32), i32(1 if skip_empty else 0),
+            i32(1 if vol.shadows else 0),
         ]
         self.launcher = KernelLauncher(self.kernel, self.fixed_args, 6, self.settings_args)
 
