@@ -99,15 +99,11 @@ def atlas_of(images, scales, nearest):
     from service.scene.textures import ImageTexture
     from worker.texture_atlas import TextureAtlas
 
-    class Images:  # AssetSource stand-in: load_texture is bypassed below
-        pass
-
     atlas = TextureAtlas()
     for k, img in enumerate(images):
         tex = ImageTexture(file=f"{k}.exr", scale=scales[k], filter="nearest" if nearest[k] else "bilinear")
-        atlas._images[(tex.file, tex.format, tex.colorspace, not nearest[k])] = atlas._append(
-            np.asarray(img, np.float32), not nearest[k])
-        atlas.add(tex, Images(), 1 << 30, f"t{k}")
+        atlas.add_decoded(tex, img)  # no file is read
+        atlas.add(tex, None, 1 << 30, f"t{k}")
     return atlas.finish()
 
 

@@ -24,8 +24,8 @@ from service.scene.shapes import Box, Mesh, Quad, Rectangle, Sphere
 from service.scene.transforms import transform_normals, transform_points
 
 from .assets import AssetSource
-from .texture_atlas import TextureAtlas
 from .geometry import find_parallelograms
+from .texture_atlas import TextureAtlas
 
 LIGHT_TRIANGLE, LIGHT_SPHERE, LIGHT_POINT, LIGHT_ENVIRONMENT = 0, 1, 2, 3
 PRIM_FLAG_EMIT_TWO_SIDED, PRIM_FLAG_FLIPPED, PRIM_FLAG_TEXTURED = 1, 2, 4
@@ -61,7 +61,7 @@ class CompiledScene:
     light_table: np.ndarray    # (l, 2) float32: alias table (keep probability, alias index as int bits)
     tri_ng: np.ndarray         # (n, 4) float32: unit geometric normal, w = 1 where shading normals exist
     tri_uvs: np.ndarray        # (n, 3, 2) float32: texture coordinates of the vertices
-    textures: TextureAtlas     # texels and tex_info (kernels/textures/texture_lookup.cl)
+    textures: TextureAtlas     # texels, tex_info, tex_levels (kernels/textures/texture_lookup.cl)
     lane_tables: np.ndarray    # (LANE_TABLE_ROWS, LANE_TABLE_W) float32: lights and materials by field
     env_light: int             # index in lights, or -1
     camera: dict = field(default_factory=dict)

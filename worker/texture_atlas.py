@@ -34,14 +34,14 @@ class TextureAtlas:
     info: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 4), np.float32))  # (k, 2, 4) float32
     levels: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))  # (l, 4) float32
     _index: dict = field(default_factory=dict)
-    _images: dict = field(default_factory=dict)   # (source, colorspace, filter) -> first level row, levels
+    _images: dict = field(default_factory=dict)   # _source(texture) -> (first level row, number of levels)
     _chunks: list = field(default_factory=list)
     _rows: list = field(default_factory=list)
     _level_rows: list = field(default_factory=list)
     _count: int = 0
     _base_texels: int = 0  # level-0 texels: what max_texture_texels counts
 
-    def add(self, texture, assets: AssetSource, max_texels: int, where: str) -> int:
+    def add(self, texture, assets: AssetSource | None, max_texels: int, where: str) -> int:
         """The index of `texture` in the atlas (added once per equal texture)."""
         key = texture.model_dump_json()
         if key in self._index:
@@ -53,8 +53,7 @@ class TextureAtlas:
             first, n_levels = self._append(np.stack([np.stack([c1, c0]), np.stack([c0, c1])]), mipmapped)
             scale = (texture.scale[0] * texture.checks[0] / 2.0, texture.scale[1] * texture.checks[1] / 2.0)
         elif isinstance(texture, ImageTexture):
-            source = (texture.file or texture.asset, texture.format, texture.colorspace, mipmapped)
-            if source not in self._images:
+            if self._source(texture) not in self._images:
                 from service.scene.texturefile import load_texture
 
                 data = assets.file_bytes(texture.file) if texture.file else assets.asset_bytes(texture.asset)
@@ -63,8 +62,8 @@ class TextureAtlas:
                 if total > max_texels:
                     raise TextureLimitError(
                         f"{where}: the textures' {total} texels exceed the limit max_texture_texels={max_texels}")
-                self._images[source] = self._append(image, mipmapped)
-            first, n_levels = self._images[source]
+                self.add_decoded(texture, image)
+            first, n_levels = self._images[self._source(texture)]
             scale = texture.scale
         else:  # pragma: no cover - the contract admits no other type
             raise TypeError(type(texture))
@@ -77,6 +76,16 @@ class TextureAtlas:
         self._rows.append(row)
         self._index[key] = len(self._rows) - 1
         return self._index[key]
+
+    @staticmethod
+    def _source(texture: ImageTexture) -> tuple:
+        return (texture.file or texture.asset, texture.format, texture.colorspace, texture.filter == "bilinear")
+
+    def add_decoded(self, texture: ImageTexture, image: np.ndarray) -> None:
+        """Store the decoded linear-RGB image (h, w, 3) of an image texture's source; a
+        later `add` of any texture with that source uses it instead of reading the file."""
+        if self._source(texture) not in self._images:
+            self._images[self._source(texture)] = self._append(np.asarray(image, np.float32), texture.filter == "bilinear")
 
     def _append(self, image: np.ndarray, mipmapped: bool) -> tuple[int, int]:
         """Store an image (and its mip levels): (first level row, number of levels)."""
