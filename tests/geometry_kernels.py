@@ -16,46 +16,33 @@ F32_EPS = np.float32(2.0**-24)
 PAIR_KERNELS = r"""
 #include "geometry/scene_intersect.cl"
 
-// every (ray, triangle) pair: closest (t, u, v, prim) and any-hit flag, plus the raw
-// unnormalised barycentrics of lane 0 (after making det positive) and the tolerance
-__kernel void tri_pairs(__global const float* restrict packets, int n_prim,
-                        __global const float4* restrict org, __global const float4* restrict dir, int n_rays,
-                        __global float4* restrict out, __global int* restrict any_out, __global float4* restrict raw) {
-    const int gid = get_global_id(0);
-    if (gid >= n_prim * n_rays) return;
-    const int r = gid / n_prim, j = gid - r * n_prim;
-    const float3 o = org[r].xyz, d = dir[r].xyz;
-    const float tmax = org[r].w;
-    const float dsc = fabs(d.x) + fabs(d.y) + fabs(d.z);
-    __global const float* pk = packets + (size_t)j * TRI_ROWS * GEOM_PACKET_W;
-    float t = tmax, u = 0.0f, v = 0.0f;
-    int prim = -1;
-    const bool hit = tri_packet_closest(pk, o, d, dsc, &t, &u, &v, &prim);
-    out[gid] = hit ? (float4)(t, u, v, as_float(prim)) : (float4)(-1.0f, 0.0f, 0.0f, as_float(-1));
-    any_out[gid] = tri_packet_any(pk, o, d, dsc, tmax) ? 1 : 0;
-    TRI_PACKET_BODY(pk, o, d, dsc)
-    raw[gid] = (float4)(uu.s0, vv.s0, det.s0, tol.s0);
+// every (ray, primitive) pair of a triangle (tri) or parallelogram (par) packet list:
+// closest (t, u, v, prim) and any-hit flag, plus the raw unnormalised barycentrics of
+// lane 0 (after making det positive) and the tolerance (parallelograms: prim is the
+// triangle id 2j or 2j + 1 of the half that was hit)
+#define EDGE_PAIRS_KERNEL(kind, ROWS, BODY)                                                                      \
+__kernel void kind##_pairs(__global const float* restrict packets, int n_prim,                                  \
+                           __global const float4* restrict org, __global const float4* restrict dir, int n_rays,\
+                           __global float4* restrict out, __global int* restrict any_out,                       \
+                           __global float4* restrict raw) {                                                     \
+    const int gid = get_global_id(0);                                                                           \
+    if (gid >= n_prim * n_rays) return;                                                                         \
+    const int r = gid / n_prim, j = gid - r * n_prim;                                                           \
+    const float3 o = org[r].xyz, d = dir[r].xyz;                                                                \
+    const float tmax = org[r].w;                                                                                \
+    const float dsc = fabs(d.x) + fabs(d.y) + fabs(d.z);                                                        \
+    __global const float* pk = packets + (size_t)j * ROWS * GEOM_PACKET_W;                                      \
+    float t = tmax, u = 0.0f, v = 0.0f;                                                                         \
+    int prim = -1;                                                                                              \
+    const bool hit = kind##_packet_closest(pk, o, d, dsc, &t, &u, &v, &prim);                                   \
+    out[gid] = hit ? (float4)(t, u, v, as_float(prim)) : (float4)(-1.0f, 0.0f, 0.0f, as_float(-1));             \
+    any_out[gid] = kind##_packet_any(pk, o, d, dsc, tmax) ? 1 : 0;                                              \
+    BODY(pk, o, d, dsc)                                                                                         \
+    raw[gid] = (float4)(uu.s0, vv.s0, det.s0, tol.s0);                                                          \
 }
 
-// the same for every (ray, parallelogram) pair (prim: triangle ids 2j, 2j + 1)
-__kernel void par_pairs(__global const float* restrict packets, int n_prim,
-                        __global const float4* restrict org, __global const float4* restrict dir, int n_rays,
-                        __global float4* restrict out, __global int* restrict any_out, __global float4* restrict raw) {
-    const int gid = get_global_id(0);
-    if (gid >= n_prim * n_rays) return;
-    const int r = gid / n_prim, j = gid - r * n_prim;
-    const float3 o = org[r].xyz, d = dir[r].xyz;
-    const float tmax = org[r].w;
-    const float dsc = fabs(d.x) + fabs(d.y) + fabs(d.z);
-    __global const float* pk = packets + (size_t)j * PAR_ROWS * GEOM_PACKET_W;
-    float t = tmax, u = 0.0f, v = 0.0f;
-    int prim = -1;
-    const bool hit = par_packet_closest(pk, o, d, dsc, &t, &u, &v, &prim);
-    out[gid] = hit ? (float4)(t, u, v, as_float(prim)) : (float4)(-1.0f, 0.0f, 0.0f, as_float(-1));
-    any_out[gid] = par_packet_any(pk, o, d, dsc, tmax) ? 1 : 0;
-    PAR_PACKET_BODY(pk, o, d, dsc)
-    raw[gid] = (float4)(uu.s0, vv.s0, det.s0, tol.s0);
-}
+EDGE_PAIRS_KERNEL(tri, TRI_ROWS, TRI_PACKET_BODY)
+EDGE_PAIRS_KERNEL(par, PAR_ROWS, PAR_PACKET_BODY)
 
 __kernel void sph_pairs(__global const float* restrict packets, int n_prim,
                         __global const float4* restrict org, __global const float4* restrict dir, int n_rays,
