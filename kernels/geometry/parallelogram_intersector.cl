@@ -52,20 +52,7 @@
 inline bool par_packet_closest(__global const float* restrict pk, float3 o, float3 d, float dsc,
                                float* t, float* u, float* v, int* prim) {
     PAR_PACKET_BODY(pk, o, d, dsc)
-    if (!pk_any(ok)) return false;
-    const PKF th = tt / (ok ? det : (PKF)(1.0f));
-    ok &= th < (PKF)(*t);
-    if (!pk_any(ok)) return false;
-    PkLanes tm, ul, vl, dl;
-    tm.v = ok ? th : (PKF)(RAY_TMAX_F);
-    const float best = pk_hmin(tm.v);
-    int lane = 0;
-    for (int i = GEOM_PACKET_W - 1; i >= 0; --i)
-        if (tm.a[i] == best) lane = i;
-    ul.v = uu;
-    vl.v = vv;
-    dl.v = det;
-    const float inv = 1.0f / dl.a[lane];
+    MT_PACKET_NEAREST(*t)
     const float a = ul.a[lane], b = vl.a[lane];
     *t = best;
     if (b > a) {  // triangle b = (p0, p2, p3)
@@ -83,9 +70,7 @@ inline bool par_packet_closest(__global const float* restrict pk, float3 o, floa
 // Any parallelogram of the packet hit with 0 < t < tmax.
 inline bool par_packet_any(__global const float* restrict pk, float3 o, float3 d, float dsc, float tmax) {
     PAR_PACKET_BODY(pk, o, d, dsc)
-    if (!pk_any(ok)) return false;
-    const PKF th = tt / (ok ? det : (PKF)(1.0f));
-    return pk_any(ok & (th < (PKF)(tmax)));
+    MT_PACKET_ANY(tmax)
 }
 
 typedef struct { float t, u, v; int prim; int found; } ParLeafHit;

@@ -63,24 +63,36 @@
     PKI ok = (uu >= -tol) & (vv >= -tol) & (uu + vv <= det + tol) &                       \
              (det > ((dsc) * TRI_DET_EPS) * esc * esc) & (tt > 0.0f);
 
+// After a packet body: returns false from the caller unless a lane hits with t < t_max;
+// else `best` is the nearest t, `lane` its lowest lane, ul / vl the lanes' unnormalised
+// barycentrics and `inv` 1 / det of that lane.
+#define MT_PACKET_NEAREST(t_max)                                                          \
+    if (!pk_any(ok)) return false;                                                        \
+    const PKF th = tt / (ok ? det : (PKF)(1.0f));                                         \
+    ok &= th < (PKF)(t_max);                                                              \
+    if (!pk_any(ok)) return false;                                                        \
+    PkLanes tm, ul, vl, dl;                                                               \
+    tm.v = ok ? th : (PKF)(RAY_TMAX_F);                                                   \
+    const float best = pk_hmin(tm.v);                                                     \
+    int lane = 0;                                                                         \
+    for (int i = GEOM_PACKET_W - 1; i >= 0; --i)                                          \
+        if (tm.a[i] == best) lane = i;                                                    \
+    ul.v = uu;                                                                            \
+    vl.v = vv;                                                                            \
+    dl.v = det;                                                                           \
+    const float inv = 1.0f / dl.a[lane];
+
+// After a packet body: whether any lane hits with 0 < t < t_max (returned from the caller).
+#define MT_PACKET_ANY(t_max)                                                              \
+    if (!pk_any(ok)) return false;                                                        \
+    const PKF th = tt / (ok ? det : (PKF)(1.0f));                                         \
+    return pk_any(ok & (th < (PKF)(t_max)));
+
 // Closest hit among the packet's triangles with t < *t: updates *t, *u, *v, *prim.
 inline bool tri_packet_closest(__global const float* restrict pk, float3 o, float3 d, float dsc,
                                float* t, float* u, float* v, int* prim) {
     TRI_PACKET_BODY(pk, o, d, dsc)
-    if (!pk_any(ok)) return false;
-    const PKF th = tt / (ok ? det : (PKF)(1.0f));
-    ok &= th < (PKF)(*t);
-    if (!pk_any(ok)) return false;
-    PkLanes tm, ul, vl, dl;
-    tm.v = ok ? th : (PKF)(RAY_TMAX_F);
-    const float best = pk_hmin(tm.v);
-    int lane = 0;
-    for (int i = GEOM_PACKET_W - 1; i >= 0; --i)
-        if (tm.a[i] == best) lane = i;
-    ul.v = uu;
-    vl.v = vv;
-    dl.v = det;
-    const float inv = 1.0f / dl.a[lane];
+    MT_PACKET_NEAREST(*t)
     *t = best;
     *u = ul.a[lane] * inv;
     *v = vl.a[lane] * inv;
@@ -91,9 +103,7 @@ inline bool tri_packet_closest(__global const float* restrict pk, float3 o, floa
 // Any triangle of the packet hit with 0 < t < tmax.
 inline bool tri_packet_any(__global const float* restrict pk, float3 o, float3 d, float dsc, float tmax) {
     TRI_PACKET_BODY(pk, o, d, dsc)
-    if (!pk_any(ok)) return false;
-    const PKF th = tt / (ok ? det : (PKF)(1.0f));
-    return pk_any(ok & (th < (PKF)(tmax)));
+    MT_PACKET_ANY(tmax)
 }
 
 #endif
