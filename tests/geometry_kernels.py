@@ -63,15 +63,21 @@ __kernel void sph_pairs(__global const float* restrict packets, int n_prim,
 """
 
 
-def _ray_buffers(ctx, o, d, tmax):
-    import pyopencl as cl
-
+def ray_records(o, d, tmax) -> tuple[np.ndarray, np.ndarray]:
+    """The rays as the test kernels read them: (origin, tmax) and (direction, 0) float4s."""
     n = len(o)
     org = np.zeros((n, 4), np.float32)
     org[:, :3] = o
     org[:, 3] = tmax
     dirs = np.zeros((n, 4), np.float32)
     dirs[:, :3] = d
+    return org, dirs
+
+
+def _ray_buffers(ctx, o, d, tmax):
+    import pyopencl as cl
+
+    org, dirs = ray_records(o, d, tmax)
     mf = cl.mem_flags
     return (cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=org),
             cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=dirs))

@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 import kernels
+from geometry_kernels import ray_records
 from service.imaging.assemble import FilmAccumulator
 from service.scene import validate_scene
 from service.scene.materials import BlinnPhong, Conductor, Dielectric, Diffuse, Mirror
@@ -108,11 +109,7 @@ def packet_queries(device, program, geo, o, d, tmax, mask, mode):
     import pyopencl as cl
 
     n = len(o)
-    org = np.zeros((n, 4), np.float32)
-    org[:, :3] = o
-    org[:, 3] = tmax
-    dirs = np.zeros((n, 4), np.float32)
-    dirs[:, :3] = d
+    org, dirs = ray_records(o, d, tmax)
     args = [*geo.upload(device).kernel_args, np.int32(mode), _buf(device, org), _buf(device, dirs),
             _buf(device, mask.astype(np.int32)), np.int32(n)]
     gsize = device.global_size(-(-n // 16))
