@@ -8,6 +8,8 @@ Tests import what they use: ``from farm_fixtures import farm_factory, tiny_scene
 from __future__ import annotations
 
 import contextlib
+import os
+import signal
 import time
 from pathlib import Path
 from typing import Iterator
@@ -78,6 +80,12 @@ class TestFarm(LocalFarm):
             if time.monotonic() > deadline:
                 raise AssertionError(f"{len(alive)} of {n} workers registered:\n" + self.log_tail("worker0"))
             time.sleep(0.05)
+
+    def replace_first_worker(self) -> None:
+        """SIGTERM worker 0 (it releases its tile and exits) and start a healthy one."""
+        os.kill(self.workers[0].pid, signal.SIGTERM)
+        self.workers[0].wait(timeout=10)
+        self.add_worker()
 
 
 @contextlib.contextmanager

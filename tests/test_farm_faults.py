@@ -155,9 +155,7 @@ def test_failing_tiles_fail_the_job_with_error_and_log_then_retry_completes(farm
     assert any("about to fail tile" in line for line in job["log"]), job["log"]
     assert any(t["state"] == "failed" or t["error"] for t in job["tiles"])
     # A healthy worker joins; retry renders the unfinished tiles.
-    os.kill(farm.workers[0].pid, signal.SIGTERM)
-    farm.workers[0].wait(timeout=10)
-    farm.add_worker()
+    farm.replace_first_worker()
     assert farm.client.retry(jid)["state"] == "queued"
     job = farm.wait_job(jid, timeout=60)
     assert job["state"] == "done" and job["error"] is None

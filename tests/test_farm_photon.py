@@ -341,9 +341,7 @@ def test_a_failing_photon_task_fails_the_job_then_retry_completes_it(farm_factor
     assert bad["state"] == "failed" and bad["attempts"] == 3 and (bad["pass_index"], bad["chunk"]) == (1, 1)
     assert all(t["state"] == "cancelled" and t["worker"] is None for t in job["tiles"]), "no gather tile ever ran"
     assert any("about to fail photon task 4" in line for line in job["log"])
-    os.kill(farm.workers[0].pid, signal.SIGTERM)
-    farm.workers[0].wait(timeout=10)
-    farm.add_worker()
+    farm.replace_first_worker()
     assert farm.client.retry(jid)["state"] == "queued"
     job = farm.wait_job(jid, timeout=60)
     assert job["state"] == "done" and job["error"] is None
