@@ -252,7 +252,7 @@ __kernel void path_trace(
             // Orient the shading frame toward wo; one-sided materials are black from behind.
             Material m = scene_material(&sd, live ? s.material : LI(0));
             cone = cone >= 0.0f ? cone + t : cone;
-            material_apply_texture(&sd, &m, &s, cone > 0.0f ? cone_footprint(cone_angle * cone, d, s.ng) : LF(0.0f));
+            material_apply_texture(&sd, &m, &s, cone > 0.0f ? cone_angle * cone : LF(0.0f), d);
             const li first_live = first & live;
             if (lany(first_live)) {
                 albedo = v3_sel(first_live, material_albedo(&m), albedo);

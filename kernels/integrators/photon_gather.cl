@@ -122,7 +122,7 @@ __kernel void photon_gather(
         L += beta * surface_emission(&sd, &s, wo);
         Material m = material_load(sd.materials, s.material);
         cone += hit.t;
-        material_apply_texture(&sd, &m, &s, cone_footprint(cone_angle * cone, ray.d, s.ng));
+        material_apply_texture(&sd, &m, &s, cone_angle * cone, ray.d);
         if (depth == 0) aov1 = (float4)(material_albedo(&m), 1.0f);
         int front = dot(s.ng, wo) > 0.0f;
         float3 ng = front ? s.ng : -s.ng;

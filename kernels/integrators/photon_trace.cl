@@ -49,7 +49,7 @@ __kernel void photon_trace(
             Surface s = surface_at(&sd, &ray, &hit);
             float3 wo = -ray.d;
             Material m = material_load(sd.materials, s.material);
-            material_apply_texture(&sd, &m, &s, 0.0f);   // photons: the finest level
+            material_apply_texture(&sd, &m, &s, 0.0f, ray.d);   // photons: the finest level
             int front = dot(s.ng, wo) > 0.0f;
             if (!front && !(m.flags & MAT_FLAG_TWO_SIDED) && (m.type == MAT_DIFFUSE || m.type == MAT_BLINN_PHONG)) break;
             if (!material_is_delta(&m) && (depth > 0 || store_direct)) {

@@ -194,13 +194,22 @@ inline Surface surface_at_hit(const SceneData* sd, lv3 o, lv3 d, lf t, lf u, lf 
     return s;
 }
 
-// A material's textured reflectance at surface s, for a ray-cone footprint `footprint`
-// world units wide on the surface (0: the finest mip level): p1 holds the texture index
-// + 1 (0: none); a Blinn-Phong kd texture is clamped to 1 - ks (c1; 0 for diffuse).
-inline void material_apply_texture(const SceneData* sd, Material* m, const Surface* s, lf footprint) {
+// The world width on a surface of a ray cone `width` wide where it meets it along d
+// (unit) at geometric normal ng: width / |cos|, bounded at grazing angles.
+inline lf cone_footprint(lf width, lv3 d, lv3 ng) {
+    const lf c = lf_abs(v3_dot(d, ng));
+    return width / (c > 0.01f ? c : LF(0.01f));
+}
+
+// A material's textured reflectance at surface s, seen along d (unit) by a ray cone
+// `cone_width` wide there (0: the finest mip level): p1 holds the texture index + 1
+// (0: none); a Blinn-Phong kd texture is clamped to 1 - ks (c1; 0 for diffuse). Untextured
+// packets pay one test.
+inline void material_apply_texture(const SceneData* sd, Material* m, const Surface* s, lf cone_width, lv3 d) {
     const li tex = lf_to_li(m->p1) - 1;
     const li has = tex >= 0;
     if (lany(has)) {
+        const lf footprint = cone_footprint(cone_width, d, s->ng);
         lv3 c = texture_eval(sd->texels, sd->tex_info, sd->tex_levels, has ? tex : LI(0), s->uv, footprint * s->uvd);
         c = v3(lf_min(c.x, 1.0f - m->c1.x), lf_min(c.y, 1.0f - m->c1.y), lf_min(c.z, 1.0f - m->c1.z));
         m->c0 = v3_sel(has, c, m->c0);
@@ -218,13 +227,6 @@ inline lv3 surface_emission(const SceneData* sd, const Surface* s, lv3 w) {
     lv3 Le = v3_splat(LF(0.0f));
     if (lany(emits)) Le = v3_sel(emits, gather_f3(sd->emissions, emits ? s->emission : LI(0)), Le);
     return Le;
-}
-
-// The world width on a surface of a ray cone `width` wide where it meets it along d
-// (unit) at geometric normal ng: width / |cos|, bounded at grazing angles.
-inline lf cone_footprint(lf width, lv3 d, lv3 ng) {
-    const lf c = lf_abs(v3_dot(d, ng));
-    return width / (c > 0.01f ? c : LF(0.01f));
 }
 
 // Offset a ray origin off the surface along the geometric normal, to the side of w.

@@ -162,11 +162,11 @@ inline float volume_transmittance(const VolumeMedium* vm, float3 o, float3 d, fl
 
 // Radiance leaving an opaque surface toward the eye (see the header).
 inline float3 surface_radiance(const SceneGeometry* geo, const SceneData* sd, const VolumeMedium* vm, const Ray* ray,
-                               const Surface* s, float footprint, Sampler* smp, float3* albedo) {
+                               const Surface* s, float cone_width, Sampler* smp, float3* albedo) {
     float3 wo = -ray->d;
     float3 L = surface_emission(sd, s, wo);
     Material m = material_load(sd->materials, s->material);
-    material_apply_texture(sd, &m, s, footprint);
+    material_apply_texture(sd, &m, s, cone_width, ray->d);
     *albedo = material_albedo(&m);
     if (material_is_delta(&m)) {
         m.type = MAT_DIFFUSE;
@@ -287,8 +287,8 @@ __kernel void volume_render(
         if (!terminated) {
             float3 a_s;
             // the pixel's ray cone where it meets the surface (texture level of detail)
-            float footprint = cone_footprint(2.0f * length(cam.up) / (float)film_h * hit.t, ray.d, s.ng);
-            float3 Ls = surface_radiance(&geo, &sd, &vm, &ray, &s, footprint, &smp, &a_s);
+            float cone_width = 2.0f * length(cam.up) / (float)film_h * hit.t;
+            float3 Ls = surface_radiance(&geo, &sd, &vm, &ray, &s, cone_width, &smp, &a_s);
             C += (1.0f - A) * Ls;
             albedo += (1.0f - A) * a_s;
         }
