@@ -10,6 +10,8 @@ dropped. An image that does not parse, or holds non-finite values, raises
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from ..imagefiles import bytes_to_file
@@ -28,8 +30,10 @@ def _open(path: str):
     return inp
 
 
-def texture_size(data: bytes, format: str) -> tuple[int, int]:
-    """(width, height) of an image, from its header."""
+def texture_size(source: bytes | Path, format: str) -> tuple[int, int]:
+    """(width, height) of an image, from its header: the image's bytes, or a file (read in
+    place, so an API checks a stored asset without copying it; OpenImageIO recognises the
+    format by content when the name has no suffix)."""
 
     def read(path: str) -> tuple[int, int]:
         inp = _open(path)
@@ -39,7 +43,9 @@ def texture_size(data: bytes, format: str) -> tuple[int, int]:
         finally:
             inp.close()
 
-    return bytes_to_file(data, read, "." + format)
+    if isinstance(source, Path):
+        return read(str(source))
+    return bytes_to_file(source, read, "." + format)
 
 
 def srgb_to_linear(c: np.ndarray) -> np.ndarray:

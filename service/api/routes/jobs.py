@@ -113,7 +113,7 @@ def _check_farm_scene(scene: Scene, farm: Farm) -> list[str]:
 def _texture_fact(farm: Farm, sha: str, fmt: str) -> int | str:
     """The texel count of an uploaded image, or why it cannot be a texture (header only)."""
     try:
-        w, h = texture_size(farm.storage.asset_bytes(sha), fmt)
+        w, h = texture_size(farm.storage.asset_path(sha), fmt)
     except TextureFileError as e:
         return str(e)
     return w * h
