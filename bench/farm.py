@@ -71,8 +71,9 @@ print(json.dumps({"seconds": total, "render_seconds": seconds, "device": default
 def in_process(scene: dict) -> dict:
     from service.localfarm import python_env
 
-    out = subprocess.run([sys.executable, "-c", _IN_PROCESS], input=json.dumps(scene), capture_output=True, text=True,
-                         env=python_env({}), check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", _IN_PROCESS], input=json.dumps(scene), capture_output=True, text=True, env=python_env({}), check=True
+    )
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -169,8 +170,10 @@ def main(argv: list[str] | None = None) -> None:
                 farm = {w: through_farm(scene, w, tmp / f"s{spp}t{tile}") for w in (1, 2)}
                 for w, s in farm.items():
                     extra = s - ref["seconds"]
-                    print(f"  farm, {w} worker(s)            {s:8.2f} s   overhead {100 * (s / ref['seconds'] - 1):+6.1f} %"
-                          f"  ({extra:+.2f} s, {1000 * extra / n_tiles:+.1f} ms per tile)")
+                    print(
+                        f"  farm, {w} worker(s)            {s:8.2f} s   overhead {100 * (s / ref['seconds'] - 1):+6.1f} %"
+                        f"  ({extra:+.2f} s, {1000 * extra / n_tiles:+.1f} ms per tile)"
+                    )
                 print(f"  2 workers vs 1: {farm[1] / farm[2]:.2f}x")
         print(f"dispatch through one Redis ({args.tiles} tasks, claim + complete scripts, no render):")
         for c in (1, 2):

@@ -90,8 +90,11 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = ROOT / "tests" / "data" / "cornell-mitsuba.exr"
-LLVM_CANDIDATES = ["/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1", "/usr/lib/x86_64-linux-gnu/libLLVM-19.so",
-                   "/usr/lib/x86_64-linux-gnu/libLLVM-15.so"]
+LLVM_CANDIDATES = [
+    "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1",
+    "/usr/lib/x86_64-linux-gnu/libLLVM-19.so",
+    "/usr/lib/x86_64-linux-gnu/libLLVM-15.so",
+]
 
 
 def _cpu() -> float:
@@ -112,8 +115,7 @@ def run_ours(spp: int) -> tuple[np.ndarray, dict]:
     t0, c0 = time.perf_counter(), _cpu()
     image, _ = render_frame(scene)
     wall, cpu = time.perf_counter() - t0, _cpu() - c0
-    info = {"device": default_device().description(),
-            "work_group_method": os.environ.get("POCL_WORK_GROUP_METHOD", "default")}
+    info = {"device": default_device().description(), "work_group_method": os.environ.get("POCL_WORK_GROUP_METHOD", "default")}
     return image.rgba[..., :3], {"wall": wall, "cpu": cpu, **info}
 
 
@@ -147,8 +149,13 @@ def spawn(which: str, spp: int) -> tuple[np.ndarray, dict] | None:
         # numpy's OpenBLAS threads spin for a while after any BLAS call (scene setup makes some):
         # that CPU time is no renderer's, so every child runs with one BLAS thread.
         env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
-        proc = subprocess.run([sys.executable, "-m", "bench.pathtrace", "--child", which, "--spp", str(spp), "--out", out],
-                              cwd=ROOT, capture_output=True, text=True, env=env)
+        proc = subprocess.run(
+            [sys.executable, "-m", "bench.pathtrace", "--child", which, "--spp", str(spp), "--out", out],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            env=env,
+        )
         if proc.returncode != 0:
             print(f"  {which}: failed ({proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else proc.returncode})")
             return None
@@ -186,21 +193,25 @@ def main() -> None:
     if runs.get("ours") is not None:
         print(f"ours: {runs['ours'][1]['device']}")
     print(f"{'renderer':<44} {'wall s':>8} {'Msamples/s':>11} {'Ms/CPU-s':>9} {'RMSE vs ref':>12}")
-    for name, run in runs.items():
+    for run in runs.values():
         if run is None:
             continue
         image, info = run
         rmse = float(np.sqrt(np.mean((image - ref) ** 2)))
-        print(f"{info['device'][:44]:<44} {info['wall']:8.2f} {samples / info['wall'] / 1e6:11.3f} "
-              f"{samples / max(info['cpu'], 1e-9) / 1e6:9.3f} {rmse:12.4f}")
+        print(
+            f"{info['device'][:44]:<44} {info['wall']:8.2f} {samples / info['wall'] / 1e6:11.3f} "
+            f"{samples / max(info['cpu'], 1e-9) / 1e6:9.3f} {rmse:12.4f}"
+        )
     ours = runs.get("ours")
     if ours is not None:
         print(f"work-group method: {ours[1]['work_group_method']}")
         for name in ("scalar_rgb", "llvm_ad_rgb"):
             other = runs.get(name)
             if other is not None:
-                print(f"ours / mitsuba {name}: {other[1]['wall'] / ours[1]['wall']:.2f}x samples/s (wall), "
-                      f"{other[1]['cpu'] / ours[1]['cpu']:.2f}x per CPU-second")
+                print(
+                    f"ours / mitsuba {name}: {other[1]['wall'] / ours[1]['wall']:.2f}x samples/s (wall), "
+                    f"{other[1]['cpu'] / ours[1]['cpu']:.2f}x per CPU-second"
+                )
 
 
 if __name__ == "__main__":

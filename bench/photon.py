@@ -25,8 +25,7 @@ def measure(path: Path, photons: int) -> dict:
     from worker.render import SceneRenderer
 
     d = json.loads(path.read_text())
-    d["integrator"] = {**d.get("integrator", {}), "type": "photon", "photons": photons, "photon_tasks": 1,
-                       "passes": 1, "spp": 1}
+    d["integrator"] = {**d.get("integrator", {}), "type": "photon", "photons": photons, "photon_tasks": 1, "passes": 1, "spp": 1}
     scene = validate_scene(d)
     r = SceneRenderer(scene)
     r.trace_photons(0, 0)  # warm-up build + launch
@@ -51,8 +50,15 @@ def measure(path: Path, photons: int) -> dict:
         pr.render_tile(t)
     path_s = time.perf_counter() - t0
     mpix = scene.film.width * scene.film.height / 1e6
-    return {"name": path.stem, "photons": photons, "stored": len(stored), "trace_s": trace_s, "grid_s": grid_s,
-            "gather_s_per_mpix": gather_s / mpix, "path_s_per_mpix": path_s / mpix}
+    return {
+        "name": path.stem,
+        "photons": photons,
+        "stored": len(stored),
+        "trace_s": trace_s,
+        "grid_s": grid_s,
+        "gather_s_per_mpix": gather_s / mpix,
+        "path_s_per_mpix": path_s / mpix,
+    }
 
 
 def main() -> None:
@@ -62,13 +68,17 @@ def main() -> None:
     from worker.device import default_device
 
     print(f"device: {default_device().description()}")
-    print(f"{'scene':<14} {'photons':>9} {'stored':>9} {'Mphotons/s':>10} {'stored M/s':>10} {'grid s':>7} "
-          f"{'gather s/MPix/spp':>17} {'path s/MPix/spp':>15}")
+    print(
+        f"{'scene':<14} {'photons':>9} {'stored':>9} {'Mphotons/s':>10} {'stored M/s':>10} {'grid s':>7} "
+        f"{'gather s/MPix/spp':>17} {'path s/MPix/spp':>15}"
+    )
     for name in ("caustic.json", "cornell-box.json"):
         m = measure(ROOT / "examples" / name, args.photons)
-        print(f"{m['name']:<14} {m['photons']:>9} {m['stored']:>9} {m['photons'] / m['trace_s'] / 1e6:>10.2f} "
-              f"{m['stored'] / m['trace_s'] / 1e6:>10.2f} {m['grid_s']:>7.2f} {m['gather_s_per_mpix']:>17.2f} "
-              f"{m['path_s_per_mpix']:>15.2f}")
+        print(
+            f"{m['name']:<14} {m['photons']:>9} {m['stored']:>9} {m['photons'] / m['trace_s'] / 1e6:>10.2f} "
+            f"{m['stored'] / m['trace_s'] / 1e6:>10.2f} {m['grid_s']:>7.2f} {m['gather_s_per_mpix']:>17.2f} "
+            f"{m['path_s_per_mpix']:>15.2f}"
+        )
 
 
 if __name__ == "__main__":

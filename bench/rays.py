@@ -108,11 +108,14 @@ def shadow_rays(tris, bounds, n, rng):
     p, nrm = surface_points(tris, n, rng)
     lo, hi = bounds
     ext = hi - lo
-    light = np.stack([
-        lo[0] + ext[0] * (0.3 + 0.4 * rng.random(n)),
-        lo[1] + ext[1] * (0.3 + 0.4 * rng.random(n)),
-        np.full(n, hi[2] + 0.5 * ext[2]),
-    ], 1)
+    light = np.stack(
+        [
+            lo[0] + ext[0] * (0.3 + 0.4 * rng.random(n)),
+            lo[1] + ext[1] * (0.3 + 0.4 * rng.random(n)),
+            np.full(n, hi[2] + 0.5 * ext[2]),
+        ],
+        1,
+    )
     eps = 1e-5 * float(np.linalg.norm(ext))
     o = p + nrm * np.sign(np.sum((light - p) * nrm, axis=1, keepdims=True)) * eps
     return o.astype(np.float32), (light - o).astype(np.float32)
@@ -159,12 +162,18 @@ def main(argv=None) -> int:
     ap.add_argument("--rays", type=int, default=1_000_000, help="rays per kind")
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--repeats", type=int, default=2, help="timed runs of each query, ours and Embree's (best is kept)")
-    ap.add_argument("--wg-method", default=os.environ.get("POCL_WORK_GROUP_METHOD", ""),
-                    help="POCL_WORK_GROUP_METHOD (loopvec, cbs; PoCL 3.0-rc2 knows no cbs and says "
-                         "'Unknown work group generation method'); empty: PoCL's default")
-    ap.add_argument("--pocl", default="",
-                    help="which OpenCL ICD to load: 'pypi' (the pocl-binary-distribution wheel), 'debian' "
-                         "(/etc/OpenCL/vendors/pocl.icd) or a path to an .icd file; empty: the ICD loader's choice")
+    ap.add_argument(
+        "--wg-method",
+        default=os.environ.get("POCL_WORK_GROUP_METHOD", ""),
+        help="POCL_WORK_GROUP_METHOD (loopvec, cbs; PoCL 3.0-rc2 knows no cbs and says "
+        "'Unknown work group generation method'); empty: PoCL's default",
+    )
+    ap.add_argument(
+        "--pocl",
+        default="",
+        help="which OpenCL ICD to load: 'pypi' (the pocl-binary-distribution wheel), 'debian' "
+        "(/etc/OpenCL/vendors/pocl.icd) or a path to an .icd file; empty: the ICD loader's choice",
+    )
     ap.add_argument("--packet-width", type=int, default=None, help="leaf packet width (4 or 8)")
     ap.add_argument("--max-leaf", type=int, default=None, help="primitives per BVH leaf at most")
     ap.add_argument("--options", default="", help="extra OpenCL build options")
@@ -205,9 +214,11 @@ def main(argv=None) -> int:
         opts["max_leaf"] = args.max_leaf
     geo = GeometryBuffers.build(tris, np.zeros((0, 4), np.float32), **opts)
     st = geo.bvh.stats
-    print(f"BVH build: {geo.build_seconds:.3f} s  ({st['wide_nodes']:,} 8-wide nodes, {st['packets']:,} packets of "
-          f"{st['packet_width']}, lane fill {st['filled_lanes'] / (st['packets'] * st['packet_width']):.0%}, "
-          f"wide depth {st['max_wide_depth']}, {geo.bvh.nodes.nbytes / 2**20 + geo.bvh.prims.nbytes / 2**20:.0f} MiB)")
+    print(
+        f"BVH build: {geo.build_seconds:.3f} s  ({st['wide_nodes']:,} 8-wide nodes, {st['packets']:,} packets of "
+        f"{st['packet_width']}, lane fill {st['filled_lanes'] / (st['packets'] * st['packet_width']):.0%}, "
+        f"wide depth {st['max_wide_depth']}, {geo.bvh.nodes.nbytes / 2**20 + geo.bvh.prims.nbytes / 2**20:.0f} MiB)"
+    )
     with Timer() as tc:
         q = RayQueries(dev, geo, tuple(args.options.split()))
     print(f"upload + program: {tc.wall:.2f} s")
@@ -272,8 +283,10 @@ def main(argv=None) -> int:
             line += f"{ew:>13.3f}{ec:>8.3f}{ow / ew:>7.2f}{oc / ec:>10.2f}{100 * r['agree']:>9.2f}"
         print(line)
     print()
-    print("Mr/s: million rays per wall-clock second; /CPU-s: per CPU second of the whole process "
-          f"({dev.compute_units} PoCL threads; Embree runs one thread). ratio = ours / Embree.")
+    print(
+        "Mr/s: million rays per wall-clock second; /CPU-s: per CPU second of the whole process "
+        f"({dev.compute_units} PoCL threads; Embree runs one thread). ratio = ours / Embree."
+    )
     return 0
 
 

@@ -93,8 +93,16 @@ def bench(name: str, width: int, height: int, spp: int, repeat: int) -> dict:
     image = acc.image()
     steps = count_steps(renderer)
     samples = width * height * spp
-    return {"name": name, "wall": best[0], "cpu": best[1], "prepare": prepare, "samples": samples, "steps": steps,
-            "grid": "x".join(str(n) for n in renderer.integrator.dims), "coverage": float(image.rgba[..., 3].mean())}
+    return {
+        "name": name,
+        "wall": best[0],
+        "cpu": best[1],
+        "prepare": prepare,
+        "samples": samples,
+        "steps": steps,
+        "grid": "x".join(str(n) for n in renderer.integrator.dims),
+        "coverage": float(image.rgba[..., 3].mean()),
+    }
 
 
 def main() -> None:
@@ -107,16 +115,22 @@ def main() -> None:
     from worker.device import default_device
 
     dev = default_device()
-    print(f"OpenCL: {dev.description()}; local size {dev.local_size}; "
-          f"work-group method {os.environ.get('POCL_WORK_GROUP_METHOD', 'default')}; {os.cpu_count()} CPUs")
+    print(
+        f"OpenCL: {dev.description()}; local size {dev.local_size}; "
+        f"work-group method {os.environ.get('POCL_WORK_GROUP_METHOD', 'default')}; {os.cpu_count()} CPUs"
+    )
     print(f"{args.width}x{args.height}, {args.spp} spp")
-    print(f"{'example':<20} {'grid':>9} {'wall s':>7} {'Msamples/s':>11} {'Msteps/s':>9} {'Msteps/CPU-s':>13} "
-          f"{'steps/sample':>13} {'prepare s':>10}")
+    print(
+        f"{'example':<20} {'grid':>9} {'wall s':>7} {'Msamples/s':>11} {'Msteps/s':>9} {'Msteps/CPU-s':>13} "
+        f"{'steps/sample':>13} {'prepare s':>10}"
+    )
     for name in EXAMPLES:
         r = bench(name, args.width, args.height, args.spp, args.repeat)
-        print(f"{name[:-5]:<20} {r['grid']:>9} {r['wall']:7.3f} {r['samples'] / r['wall'] / 1e6:11.3f} "
-              f"{r['steps'] / r['wall'] / 1e6:9.2f} {r['steps'] / max(r['cpu'], 1e-9) / 1e6:13.2f} "
-              f"{r['steps'] / r['samples']:13.1f} {r['prepare']:10.3f}")
+        print(
+            f"{name[:-5]:<20} {r['grid']:>9} {r['wall']:7.3f} {r['samples'] / r['wall'] / 1e6:11.3f} "
+            f"{r['steps'] / r['wall'] / 1e6:9.2f} {r['steps'] / max(r['cpu'], 1e-9) / 1e6:13.2f} "
+            f"{r['steps'] / r['samples']:13.1f} {r['prepare']:10.3f}"
+        )
 
 
 if __name__ == "__main__":

@@ -10,7 +10,7 @@ header can never leave a stale binary in ``POCL_CACHE_DIR``.
 from __future__ import annotations
 
 import re
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent
@@ -39,7 +39,7 @@ def _expand(path: Path, seen: set[Path], stack: tuple[Path, ...]) -> str:
     return f"// ---- {rel} ----\n" + _INCLUDE.sub(include, text) + "\n"
 
 
-@lru_cache(maxsize=None)
+@cache
 def _source(name: str) -> str:
     return _expand((ROOT / name).resolve(), set(), ())
 

@@ -21,7 +21,6 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Optional
 
 import typer
 from rich.console import Console
@@ -41,10 +40,10 @@ EXIT_FAILED, EXIT_BAD_INPUT, EXIT_UNREACHABLE = 1, 2, 3
 @app.callback()
 def _global(
     ctx: typer.Context,
-    url: Optional[str] = typer.Option(None, "--url", help="API of a running farm [env CLFARM_URL]"),
-    redis_url: Optional[str] = typer.Option(None, "--redis-url", help="the farm's Redis [env CLFARM_REDIS_URL]"),
-    token: Optional[str] = typer.Option(None, "--token", help="bearer token [env CLFARM_TOKEN]"),
-    data: Optional[Path] = typer.Option(None, "--data", help="storage directory [env CLFARM_DATA]"),
+    url: str | None = typer.Option(None, "--url", help="API of a running farm [env CLFARM_URL]"),
+    redis_url: str | None = typer.Option(None, "--redis-url", help="the farm's Redis [env CLFARM_REDIS_URL]"),
+    token: str | None = typer.Option(None, "--token", help="bearer token [env CLFARM_TOKEN]"),
+    data: Path | None = typer.Option(None, "--data", help="storage directory [env CLFARM_DATA]"),
 ):
     """Flags override the CLFARM_* environment variables (one Settings class)."""
     overrides = {k: v for k, v in {"url": url, "redis_url": redis_url, "token": token, "data": data}.items() if v is not None}
@@ -61,7 +60,7 @@ def _client(settings: Settings):
 
     if not settings.url:
         console.print("[red]no farm configured[/]: set CLFARM_URL or pass --url (or run `clfarm up`)")
-        raise typer.Exit(EXIT_UNREACHABLE)
+        raise typer.Exit(EXIT_UNREACHABLE) from None
     return FarmClient(settings.url, settings.token)
 
 
@@ -82,19 +81,19 @@ def _fail_on_errors(fn):
             console.print("[red]the scene is invalid:[/]")
             for m in e.messages:
                 console.print(f"  {m}", markup=False, highlight=False)
-            raise typer.Exit(EXIT_BAD_INPUT)
+            raise typer.Exit(EXIT_BAD_INPUT) from None
         except FarmError as e:
             console.print(f"[red]{e.detail}[/]", highlight=False)
             for m in e.errors:
                 if m != e.detail:
                     console.print(f"  {m}", markup=False, highlight=False)
-            raise typer.Exit(EXIT_BAD_INPUT if 400 <= e.status < 500 else EXIT_UNREACHABLE)
+            raise typer.Exit(EXIT_BAD_INPUT if 400 <= e.status < 500 else EXIT_UNREACHABLE) from None
         except httpx.TransportError as e:
             console.print(f"[red]cannot reach the farm[/]: {e}")
-            raise typer.Exit(EXIT_UNREACHABLE)
+            raise typer.Exit(EXIT_UNREACHABLE) from None
         except FileNotFoundError as e:
             console.print(f"[red]{e}[/]")
-            raise typer.Exit(EXIT_BAD_INPUT)
+            raise typer.Exit(EXIT_BAD_INPUT) from None
         except ValueError as e:  # a file the scene names does not parse (mesh, texture, volume grid)
             from .scene.meshfile import MeshFileError
             from .scene.texturefile import TextureFileError
@@ -103,7 +102,7 @@ def _fail_on_errors(fn):
             if not isinstance(e, (MeshFileError, TextureFileError, VolumeFileError)):
                 raise
             console.print(f"[red]a file the scene names cannot be used:[/] {e}", highlight=False)
-            raise typer.Exit(EXIT_BAD_INPUT)
+            raise typer.Exit(EXIT_BAD_INPUT) from None
 
     return wrapper
 
@@ -120,8 +119,14 @@ def _submit(settings: Settings, client, scene_path: Path, priority: int, spp: in
 def _watch(client, job_id: str, quiet: bool = False) -> dict:
     """Follow the job's events with a tile progress bar; returns the final job."""
     with Progress(
-        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[unit]}"),
-        TimeElapsedColumn(), console=console, transient=False, disable=quiet,
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[unit]}"),
+        TimeElapsedColumn(),
+        console=console,
+        transient=False,
+        disable=quiet,
     ) as bar:
         task = bar.add_task(f"{job_id} queued", total=None, unit="tiles")
         photons = None  # a second bar for the photon pass of a photon job
@@ -134,8 +139,12 @@ def _watch(client, job_id: str, quiet: bool = False) -> dict:
 
         for kind, data in client.events(job_id):
             if kind == "snapshot":
-                bar.update(task, total=data["counts"]["total"], completed=data["counts"]["done"],
-                           description=f"{job_id} {data['state']}" + (f" ({data['stage']})" if data.get("stage") else ""))
+                bar.update(
+                    task,
+                    total=data["counts"]["total"],
+                    completed=data["counts"]["done"],
+                    description=f"{job_id} {data['state']}" + (f" ({data['stage']})" if data.get("stage") else ""),
+                )
                 if data.get("photon_counts"):
                     photon_bar(data["photon_counts"]["done"], data["photon_counts"]["total"])
             elif kind == "progress":
@@ -152,8 +161,10 @@ def _watch(client, job_id: str, quiet: bool = False) -> dict:
                 where = f"{_task_name(data)} on {data.get('worker')}: " if "tile" in data or "task" in data else ""
                 bar.console.print(f"[yellow]{where}{data.get('message')}[/]", highlight=False)
             elif kind == "takeover" and not quiet:
-                bar.console.print(f"[yellow]{_task_name(data)}: {data.get('previous')} went silent; "
-                                  f"taken over by {data['worker']}[/]", highlight=False)
+                bar.console.print(
+                    f"[yellow]{_task_name(data)}: {data.get('previous')} went silent; " f"taken over by {data['worker']}[/]",
+                    highlight=False,
+                )
     return client.job(job_id)
 
 
@@ -176,8 +187,8 @@ def submit(
     ctx: typer.Context,
     scene: Path = typer.Argument(..., help="scene JSON; meshes named by path are uploaded"),
     priority: int = typer.Option(50, "--priority", "-p", min=0, max=100, help="0-100, higher first"),
-    spp: Optional[int] = typer.Option(None, "--spp", min=1, help="override the samples per pixel"),
-    client_token: Optional[str] = typer.Option(None, "--client-token", help="idempotency key: resubmitting returns the same job"),
+    spp: int | None = typer.Option(None, "--spp", min=1, help="override the samples per pixel"),
+    client_token: str | None = typer.Option(None, "--client-token", help="idempotency key: resubmitting returns the same job"),
     wait: bool = typer.Option(False, "--wait", help="watch until the job ends"),
 ):
     """Upload the scene's meshes and submit it; prints the job id."""
@@ -193,8 +204,8 @@ def submit(
 @_fail_on_errors
 def status(
     ctx: typer.Context,
-    job: Optional[str] = typer.Argument(None, help="a job id; without it, the recent jobs"),
-    state: Optional[str] = typer.Option(None, "--state", help="list only jobs in this state"),
+    job: str | None = typer.Argument(None, help="a job id; without it, the recent jobs"),
+    state: str | None = typer.Option(None, "--state", help="list only jobs in this state"),
     limit: int = typer.Option(20, "--limit", min=1, max=500),
     as_json: bool = typer.Option(False, "--json", help="print the API's JSON"),
 ):
@@ -218,24 +229,35 @@ def status(
         c = j["counts"]
         stage = f"  stage {j['stage']}" if j.get("stage") else ""
         waiting = f", {c['waiting']} waiting" if c.get("waiting") else ""
-        out.print(f"[bold]{j['id']}[/] {j['name']}: [bold]{j['state']}[/]  priority {j['priority']}{stage}  "
-                  f"tiles {c['done']}/{c['total']} done, {c['rendering']} rendering, {c['queued']} queued{waiting}, "
-                  f"{c['failed']} failed", highlight=False)
+        out.print(
+            f"[bold]{j['id']}[/] {j['name']}: [bold]{j['state']}[/]  priority {j['priority']}{stage}  "
+            f"tiles {c['done']}/{c['total']} done, {c['rendering']} rendering, {c['queued']} queued{waiting}, "
+            f"{c['failed']} failed",
+            highlight=False,
+        )
         pc = j.get("photon_counts")
         if pc:
-            out.print(f"  photon tasks {pc['done']}/{pc['total']} done, {pc['rendering']} rendering, {pc['queued']} queued, "
-                      f"{pc['failed']} failed", highlight=False)
+            out.print(
+                f"  photon tasks {pc['done']}/{pc['total']} done, {pc['rendering']} rendering, {pc['queued']} queued, "
+                f"{pc['failed']} failed",
+                highlight=False,
+            )
         if j.get("error"):
             out.print(f"[red]error:[/] {j['error']}", highlight=False)
         for t in j.get("photon_tasks") or []:
             if t["state"] in ("rendering", "failed") or t.get("error"):
-                out.print(f"  photon task {t['index']} (pass {t['pass_index']} chunk {t['chunk']}): {t['state']} "
-                          f"attempts {t['attempts']} worker {t.get('worker')}"
-                          + (f" error: {t['error']}" if t.get("error") else ""), highlight=False)
+                out.print(
+                    f"  photon task {t['index']} (pass {t['pass_index']} chunk {t['chunk']}): {t['state']} "
+                    f"attempts {t['attempts']} worker {t.get('worker')}" + (f" error: {t['error']}" if t.get("error") else ""),
+                    highlight=False,
+                )
         for t in j.get("tiles") or []:
             if t["state"] in ("rendering", "failed") or t.get("error"):
-                out.print(f"  tile {t['index']}: {t['state']} attempts {t['attempts']} worker {t.get('worker')}"
-                          + (f" error: {t['error']}" if t.get("error") else ""), highlight=False)
+                out.print(
+                    f"  tile {t['index']}: {t['state']} attempts {t['attempts']} worker {t.get('worker')}"
+                    + (f" error: {t['error']}" if t.get("error") else ""),
+                    highlight=False,
+                )
 
 
 @app.command()
@@ -252,7 +274,7 @@ def fetch(
     ctx: typer.Context,
     job: str = typer.Argument(...),
     output: Path = typer.Option(..., "-o", "--output", help="where to write the EXR"),
-    preview: Optional[Path] = typer.Option(None, "--preview", help="also write the PNG preview here"),
+    preview: Path | None = typer.Option(None, "--preview", help="also write the PNG preview here"),
 ):
     """Download a finished job's EXR."""
     with _client(_settings(ctx)) as client:
@@ -289,8 +311,15 @@ def workers(ctx: typer.Context, as_json: bool = typer.Option(False, "--json")):
             return
         table = Table("id", "alive", "device", "job", "task", "done", "failed")
         for w in rows:
-            table.add_row(w["id"], "yes" if w["alive"] else "no", w["device"], w.get("job") or "",
-                          _worker_task(w), str(w["tiles_done"]), str(w["tiles_failed"]))
+            table.add_row(
+                w["id"],
+                "yes" if w["alive"] else "no",
+                w["device"],
+                w.get("job") or "",
+                _worker_task(w),
+                str(w["tiles_done"]),
+                str(w["tiles_failed"]),
+            )
         out.print(table)
 
 
@@ -307,8 +336,8 @@ def _worker_task(w: dict) -> str:
 @app.command()
 def serve(
     ctx: typer.Context,
-    host: Optional[str] = typer.Option(None, "--host", help="[env CLFARM_HOST, default 127.0.0.1]"),
-    port: Optional[int] = typer.Option(None, "--port", help="[env CLFARM_PORT, default 8000]"),
+    host: str | None = typer.Option(None, "--host", help="[env CLFARM_HOST, default 127.0.0.1]"),
+    port: int | None = typer.Option(None, "--port", help="[env CLFARM_PORT, default 8000]"),
 ):
     """Run the API (needs CLFARM_REDIS_URL and a storage directory, CLFARM_DATA)."""
     import uvicorn
@@ -318,7 +347,7 @@ def serve(
     settings = _settings(ctx, host=host, port=port)
     if not settings.redis_url:
         console.print("[red]clfarm serve needs a Redis[/]: set CLFARM_REDIS_URL (or run `clfarm up`)")
-        raise typer.Exit(EXIT_UNREACHABLE)
+        raise typer.Exit(EXIT_UNREACHABLE) from None
     uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="warning", timeout_graceful_shutdown=5)
 
 
@@ -333,8 +362,8 @@ def worker(ctx: typer.Context):
 @app.command()
 def up(
     ctx: typer.Context,
-    n_workers: Optional[int] = typer.Option(None, "--workers", "-w", min=0, help="worker processes [env CLFARM_WORKERS, default 1]"),
-    port: Optional[int] = typer.Option(None, "--port", help="API port [default 8000]"),
+    n_workers: int | None = typer.Option(None, "--workers", "-w", min=0, help="worker processes [env CLFARM_WORKERS, default 1]"),
+    port: int | None = typer.Option(None, "--port", help="API port [default 8000]"),
 ):
     """The whole farm here: Redis (private, on a unix socket, unless CLFARM_REDIS_URL), the API and N workers."""
     from .localfarm import LocalFarm
@@ -345,12 +374,15 @@ def up(
         farm.start()
     except Exception as e:
         console.print(f"[red]the farm did not start:[/] {e}", highlight=False)
-        raise typer.Exit(EXIT_UNREACHABLE)
+        raise typer.Exit(EXIT_UNREACHABLE) from None
     console.print(f"farm up: API {farm.url}  Redis {farm.redis_url}  {len(farm.workers)} worker(s)  data {farm.data}")
     console.print(f"  export CLFARM_URL={farm.url}    logs in {farm.logs}    Ctrl-C stops everything")
     console.print(f"  dashboard {farm.url}/" + ("  (sign in with the client token, CLFARM_TOKEN)" if settings.token else ""))
-    farm.start_supervisor(on_restart=lambda i, code: console.print(
-        f"[yellow]worker {i} exited with {code}; restarted it[/] (see {farm.logs / f'worker{i}.log'})", highlight=False))
+    farm.start_supervisor(
+        on_restart=lambda i, code: console.print(
+            f"[yellow]worker {i} exited with {code}; restarted it[/] (see {farm.logs / f'worker{i}.log'})", highlight=False
+        )
+    )
     try:
         while True:
             time.sleep(0.5)
@@ -379,11 +411,13 @@ def _render_in_process(settings: Settings, scene_path: Path, data: dict, output:
     check_named_files(scene, scene_path.parent)
 
     total = len(tile_grid(scene.film))
-    with Progress(TextColumn("[bold]rendering"), BarColumn(), MofNCompleteColumn(), TextColumn("tiles"),
-                  TimeElapsedColumn(), console=console) as bar:
+    with Progress(
+        TextColumn("[bold]rendering"), BarColumn(), MofNCompleteColumn(), TextColumn("tiles"), TimeElapsedColumn(), console=console
+    ) as bar:
         task = bar.add_task("render", total=total)
-        image, seconds = render_frame(scene, AssetSource(base_dir=scene_path.parent),
-                                      progress=lambda done, n: bar.update(task, completed=done, total=n))
+        image, seconds = render_frame(
+            scene, AssetSource(base_dir=scene_path.parent), progress=lambda done, n: bar.update(task, completed=done, total=n)
+        )
     write_exr(output, image, frame_metadata(scene, seconds, __version__), half=scene.film.half)
     if preview:
         write_png(preview, image)
@@ -412,8 +446,8 @@ def render(
     ctx: typer.Context,
     scene: Path = typer.Argument(..., help="scene JSON"),
     output: Path = typer.Option(..., "-o", "--output", help="the EXR to write"),
-    spp: Optional[int] = typer.Option(None, "--spp", min=1, help="override the samples per pixel"),
-    preview: Optional[Path] = typer.Option(None, "--preview", help="also write a PNG preview"),
+    spp: int | None = typer.Option(None, "--spp", min=1, help="override the samples per pixel"),
+    preview: Path | None = typer.Option(None, "--preview", help="also write a PNG preview"),
     in_process: bool = typer.Option(False, "--in-process", help="render in this process, without a farm"),
     n_workers: int = typer.Option(1, "--workers", min=1, help="workers of the temporary farm"),
 ):
@@ -439,7 +473,7 @@ def render(
             farm.start()
         except Exception as e:
             console.print(f"[red]the temporary farm did not start:[/] {e}", highlight=False)
-            raise typer.Exit(EXIT_UNREACHABLE)
+            raise typer.Exit(EXIT_UNREACHABLE) from None
         farm.start_supervisor()
         try:
             code = _render_on_farm(settings, farm.url, scene, data, output, preview)

@@ -12,8 +12,9 @@ import copy
 import hashlib
 import json
 import time
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import httpx
 
@@ -48,7 +49,7 @@ class FarmClient:
     def close(self) -> None:
         self.http.close()
 
-    def __enter__(self) -> "FarmClient":
+    def __enter__(self) -> FarmClient:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -64,15 +65,15 @@ class FarmClient:
         sha = hashlib.sha256(data).hexdigest()
         if self.http.head(f"/v1/assets/{sha}").status_code == 200:
             return sha
-        return self._json("POST", "/v1/assets", params={"sha256": sha}, content=data,
-                          headers={"content-type": "application/octet-stream"})["sha256"]
+        return self._json("POST", "/v1/assets", params={"sha256": sha}, content=data, headers={"content-type": "application/octet-stream"})[
+            "sha256"
+        ]
 
     def submit(self, scene: dict, priority: int = 50, client_token: str | None = None) -> dict:
         params: dict[str, Any] = {"priority": priority}
         if client_token:
             params["client_token"] = client_token
-        return self._json("POST", "/v1/jobs", params=params, content=json.dumps(scene),
-                          headers={"content-type": "application/json"})
+        return self._json("POST", "/v1/jobs", params=params, content=json.dumps(scene), headers={"content-type": "application/json"})
 
     def job(self, job_id: str, tiles: bool = True) -> dict:
         return self._json("GET", f"/v1/jobs/{job_id}")
@@ -135,8 +136,7 @@ class FarmClient:
         while True:
             headers = {"Last-Event-ID": last_id} if last_id else {}
             try:
-                with self.http.stream("GET", f"/v1/jobs/{job_id}/events", headers=headers,
-                                      timeout=httpx.Timeout(60.0, read=60.0)) as resp:
+                with self.http.stream("GET", f"/v1/jobs/{job_id}/events", headers=headers, timeout=httpx.Timeout(60.0, read=60.0)) as resp:
                     if resp.status_code >= 400:
                         resp.read()
                         _raise_for(resp)
@@ -153,8 +153,12 @@ class FarmClient:
                                     return
                                 if kind == "snapshot" and payload.get("state") in ("done", "failed", "cancelled"):
                                     return
-                                if (kind == "error" and "tile" not in payload and "task" not in payload
-                                        and "not found" in payload.get("message", "")):
+                                if (
+                                    kind == "error"
+                                    and "tile" not in payload
+                                    and "task" not in payload
+                                    and "not found" in payload.get("message", "")
+                                ):
                                     return
                             kind, data, eid = "message", [], None
                         elif line.startswith(":"):

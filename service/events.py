@@ -18,7 +18,7 @@ a terminal state (or is deleted).
 from __future__ import annotations
 
 import json
-from typing import AsyncIterator, Awaitable, Callable
+from collections.abc import AsyncIterator, Awaitable, Callable
 
 from .jobs import TERMINAL_STATES
 from .protocol.queue import AsyncEvents

@@ -102,7 +102,8 @@ class Job(BaseModel):
     tile_size: int
     counts: TileCounts
     stage: JobStage | None = Field(
-        default=None, description="photons: the photon pass runs and the gather tiles wait; gather: the tiles of a photon job; tiles: any other job"
+        default=None,
+        description="photons: the photon pass runs and the gather tiles wait; gather: the tiles of a photon job; tiles: any other job",
     )
     photon_counts: TileCounts | None = Field(default=None, description="photon tasks by state (photon jobs only)")
     created_at: float

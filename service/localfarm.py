@@ -27,9 +27,9 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import httpx
 
@@ -120,13 +120,17 @@ class LocalFarm:
         try:
             return subprocess.Popen(
                 [sys.executable, "-m", module, *args],
-                env=env, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent,
+                env=env,
+                stdin=subprocess.DEVNULL,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                preexec_fn=_die_with_parent,
             )
         finally:
             out.close()
 
     # -- lifecycle ----------------------------------------------------------------------
-    def start(self, timeout: float = 60.0) -> "LocalFarm":
+    def start(self, timeout: float = 60.0) -> LocalFarm:
         self.data.mkdir(parents=True, exist_ok=True)
         try:
             if not self.redis_url:
@@ -188,7 +192,7 @@ class LocalFarm:
         """
         restarted = []
         now = time.monotonic()
-        for i, (proc, spec) in enumerate(zip(list(self.workers), list(self.worker_specs))):
+        for i, (proc, spec) in enumerate(zip(list(self.workers), list(self.worker_specs), strict=False)):
             code = proc.poll()
             if code is None or code == 0 or self._stopping.is_set():
                 continue
@@ -253,7 +257,7 @@ class LocalFarm:
         if self.redis is not None:
             self.redis.stop()
 
-    def __enter__(self) -> "LocalFarm":
+    def __enter__(self) -> LocalFarm:
         return self.start()
 
     def __exit__(self, *exc) -> None:

@@ -88,18 +88,27 @@ class PrivateRedis:
     def command(self) -> list[str]:
         return [
             find_redis_server(self.binary),
-            "--port", "0",
-            "--unixsocket", str(self.socket),
-            "--unixsocketperm", "700",
-            "--dir", str(self.dir),
-            "--appendonly", "yes",
-            "--appendfsync", self.appendfsync,
-            "--save", "",
-            "--daemonize", "no",
-            "--logfile", str(self.dir / "redis.log"),
+            "--port",
+            "0",
+            "--unixsocket",
+            str(self.socket),
+            "--unixsocketperm",
+            "700",
+            "--dir",
+            str(self.dir),
+            "--appendonly",
+            "yes",
+            "--appendfsync",
+            self.appendfsync,
+            "--save",
+            "",
+            "--daemonize",
+            "no",
+            "--logfile",
+            str(self.dir / "redis.log"),
         ]
 
-    def start(self, timeout: float = 15.0) -> "PrivateRedis":
+    def start(self, timeout: float = 15.0) -> PrivateRedis:
         self.dir.mkdir(parents=True, exist_ok=True)
         if self.answering():
             return self  # a farm on this data directory already runs it: share it, do not own it

@@ -24,8 +24,8 @@ import os
 import re
 import secrets
 import shutil
+from collections.abc import AsyncIterator
 from pathlib import Path
-from typing import AsyncIterator
 
 from .scene.types import SHA256
 

@@ -125,9 +125,7 @@ class PlanarDomain:
         self.lo, self.hi, self.res = np.asarray(lo, float), np.asarray(hi, float), res
 
     def histogram(self, points: np.ndarray) -> np.ndarray:
-        h, _, _ = np.histogram2d(
-            points[:, 0], points[:, 1], bins=self.res, range=[[self.lo[0], self.hi[0]], [self.lo[1], self.hi[1]]]
-        )
+        h, _, _ = np.histogram2d(points[:, 0], points[:, 1], bins=self.res, range=[[self.lo[0], self.hi[0]], [self.lo[1], self.hi[1]]])
         return h
 
     def quadrature(self, order=6):

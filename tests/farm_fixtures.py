@@ -11,8 +11,8 @@ import contextlib
 import os
 import signal
 import time
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 import pytest
@@ -38,8 +38,7 @@ def tiny_scene(width: int = 32, height: int = 32, tile: int = 16, spp: int = 8, 
         "shapes": [
             {"type": "sphere", "center": [0, 0.6, 0], "radius": 0.6, "material": "red"},
             {"type": "rectangle", "transform": [{"scale": 4}, {"rotate_x": -90}]},
-            {"type": "rectangle", "emission": [6, 6, 6],
-             "transform": [{"scale": 0.5}, {"rotate_x": 90}, {"translate": [0, 2.5, 0]}]},
+            {"type": "rectangle", "emission": [6, 6, 6], "transform": [{"scale": 0.5}, {"rotate_x": 90}, {"translate": [0, 2.5, 0]}]},
         ],
         "lights": [{"type": "environment", "radiance": [0.1, 0.1, 0.15]}],
     }
@@ -50,7 +49,7 @@ class TestFarm(LocalFarm):
 
     client: FarmClient
 
-    def start(self, timeout: float = 60.0) -> "TestFarm":
+    def start(self, timeout: float = 60.0) -> TestFarm:
         super().start(timeout)
         self.client = FarmClient(self.url, self.settings.token)  # the client token, when the farm has one
         return self
@@ -67,8 +66,10 @@ class TestFarm(LocalFarm):
             if job["state"] in states:
                 return job
             if time.monotonic() > deadline:
-                raise AssertionError(f"job {job_id} still {job['state']} after {timeout} s: {job['counts']}\n"
-                                     + "\n".join(self.log_tail(f"worker{i}", 15) for i in range(len(self.workers))))
+                raise AssertionError(
+                    f"job {job_id} still {job['state']} after {timeout} s: {job['counts']}\n"
+                    + "\n".join(self.log_tail(f"worker{i}", 15) for i in range(len(self.workers)))
+                )
             time.sleep(0.05)
 
     def wait_workers(self, n: int, timeout: float = 60.0) -> list[dict]:

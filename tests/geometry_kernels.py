@@ -79,8 +79,7 @@ def _ray_buffers(ctx, o, d, tmax):
 
     org, dirs = ray_records(o, d, tmax)
     mf = cl.mem_flags
-    return (cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=org),
-            cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=dirs))
+    return (cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=org), cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=dirs))
 
 
 def run_pairs(device, kind, prims, o, d, tmax=3.0e38, options=()):
@@ -115,14 +114,14 @@ def run_pairs(device, kind, prims, o, d, tmax=3.0e38, options=()):
     cl.enqueue_copy(q, out, outb)
     cl.enqueue_copy(q, anyh, anyb)
     shape = (n_rays, n_prim)
-    res = {"t": out[:, 0].reshape(shape), "prim": out[:, 3].copy().view(np.int32).reshape(shape),
-           "any": anyh.reshape(shape).astype(bool)}
+    res = {"t": out[:, 0].reshape(shape), "prim": out[:, 3].copy().view(np.int32).reshape(shape), "any": anyh.reshape(shape).astype(bool)}
     if kind != "sph":
         res.update(u=out[:, 1].reshape(shape), v=out[:, 2].reshape(shape), raw=raw.reshape(shape + (4,)))
     return res
 
 
 # ---- float64 references ---------------------------------------------------------------
+
 
 def ref_triangles(o, d, tris):
     """Exact-ish (float64 on the float32 inputs) Möller–Trumbore for all (ray, triangle) pairs.
@@ -180,6 +179,7 @@ def closest_of(ts):
 
 # ---- meshes ------------------------------------------------------------------------
 
+
 def icosphere(subdivisions: int, radius: float = 1.0, center=(0.0, 0.0, 0.0)) -> np.ndarray:
     """A closed, consistently wound icosphere as (n, 3, 3) float32 (shared vertices bit-identical)."""
     import trimesh
@@ -210,5 +210,4 @@ def device():
     return default_device()
 
 
-__all__ = ["F32_EPS", "run_pairs", "ref_triangles", "ref_spheres",
-           "closest_of", "icosphere", "bumpy_closed_mesh", "random_unit", "device"]
+__all__ = ["F32_EPS", "run_pairs", "ref_triangles", "ref_spheres", "closest_of", "icosphere", "bumpy_closed_mesh", "random_unit", "device"]

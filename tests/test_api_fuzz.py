@@ -16,6 +16,7 @@ import pytest
 
 schemathesis = pytest.importorskip("schemathesis", reason="pip install schemathesis (the test extra)")
 
+from farm_fixtures import REPO, start_farm, tiny_scene  # noqa: E402
 from hypothesis import HealthCheck, Phase, settings  # noqa: E402
 from schemathesis.checks import not_a_server_error  # noqa: E402
 from schemathesis.specs.openapi.checks import (  # noqa: E402
@@ -23,8 +24,6 @@ from schemathesis.specs.openapi.checks import (  # noqa: E402
     response_schema_conformance,
     status_code_conformance,
 )
-
-from farm_fixtures import REPO, start_farm, tiny_scene  # noqa: E402
 
 schemathesis.serializer.alias("image/x-exr", "application/octet-stream")  # tile uploads: bytes as generated
 schema = schemathesis.openapi.from_path(str(REPO / "openapi.yaml"))
@@ -80,9 +79,9 @@ def token_farm(tmp_path_factory):
 # POST /v1/jobs is left out here: its Scene bodies are the slow part to generate, and the
 # test above covers it; what differs with tokens is the same for every route.
 @schema.exclude(method="POST", path="/v1/jobs").parametrize()
-@settings(max_examples=5, deadline=None, derandomize=not RANDOM, phases=[Phase.explicit, Phase.generate],
-          suppress_health_check=list(HealthCheck))
+@settings(
+    max_examples=5, deadline=None, derandomize=not RANDOM, phases=[Phase.explicit, Phase.generate], suppress_health_check=list(HealthCheck)
+)
 def test_api_with_tokens_conforms_too(case, token_farm):
     """With tokens on, the 401s and 403s (a client token on worker routes) are documented, bodies included."""
-    case.call_and_validate(base_url=token_farm.url, checks=CHECKS, timeout=30,
-                           headers={"Authorization": "Bearer fuzz-client"})
+    case.call_and_validate(base_url=token_farm.url, checks=CHECKS, timeout=30, headers={"Authorization": "Bearer fuzz-client"})

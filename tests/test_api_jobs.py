@@ -6,7 +6,6 @@ import json
 
 import httpx
 import pytest
-
 from farm_fixtures import api_farm, start_farm, tiny_scene  # noqa: F401
 
 
@@ -110,8 +109,13 @@ def test_farm_endpoints(http):
     assert ready.status_code == 200 and ready.json()["redis"] and ready.json()["storage"]
     assert http.get("/v1/workers").json() == []
     text = http.get("/metrics").text
-    for name in ("clfarm_jobs{state=\"queued\"}", "clfarm_tiles_rendered_total", "clfarm_tile_seconds_bucket{le=\"+Inf\"}",
-                 "clfarm_queue_depth", "clfarm_workers_alive"):
+    for name in (
+        'clfarm_jobs{state="queued"}',
+        "clfarm_tiles_rendered_total",
+        'clfarm_tile_seconds_bucket{le="+Inf"}',
+        "clfarm_queue_depth",
+        "clfarm_workers_alive",
+    ):
         assert name in text, name
 
 

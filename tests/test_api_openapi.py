@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import yaml
-
 from farm_fixtures import REPO
+
 from service.api.openapi import document
 
 

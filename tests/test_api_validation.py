@@ -6,7 +6,6 @@ import hashlib
 
 import httpx
 import pytest
-
 from farm_fixtures import api_farm, tiny_scene  # noqa: F401
 
 CUBE_OBJ = b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n"

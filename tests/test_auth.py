@@ -22,8 +22,8 @@ from urllib.parse import urlparse
 
 import httpx
 import pytest
-
 from farm_fixtures import REPO, start_farm, tiny_scene
+
 from service.api.deps import SESSION_COOKIE, make_session
 from service.api.openapi import document
 from service.localfarm import python_env
@@ -93,13 +93,17 @@ def test_the_openapi_document_declares_the_security_schemes():
     assert "security" not in paths["/healthz"]["get"]
 
 
-@pytest.mark.parametrize("headers", [
-    {},
-    {"Authorization": "Bearer wrong-token"},
-    {"Authorization": f"Basic {CLIENT}"},
-    {"Authorization": f"Bearer {CLIENT[:-1]}"},
-    {"Authorization": ("Bearer " + CLIENT + "\u00e9\u00ff").encode("latin-1")},  # not ASCII: compared as bytes, no 500
-], ids=["none", "wrong", "basic", "prefix", "latin1"])
+@pytest.mark.parametrize(
+    "headers",
+    [
+        {},
+        {"Authorization": "Bearer wrong-token"},
+        {"Authorization": f"Basic {CLIENT}"},
+        {"Authorization": f"Bearer {CLIENT[:-1]}"},
+        {"Authorization": ("Bearer " + CLIENT + "\u00e9\u00ff").encode("latin-1")},  # not ASCII: compared as bytes, no 500
+    ],
+    ids=["none", "wrong", "basic", "prefix", "latin1"],
+)
 def test_every_route_but_healthz_needs_a_token(farm, headers):
     ops = operations()
     assert len(ops) >= 15
@@ -120,10 +124,20 @@ def test_every_route_but_healthz_needs_a_token(farm, headers):
 
 def test_a_worker_token_cannot_submit_cancel_or_read_results(worker, client, job):
     refused = [
-        ("POST", "/v1/jobs"), ("GET", "/v1/jobs"), ("GET", f"/v1/jobs/{job}"), ("POST", f"/v1/jobs/{job}/cancel"),
-        ("POST", f"/v1/jobs/{job}/retry"), ("DELETE", f"/v1/jobs/{job}"), ("GET", f"/v1/jobs/{job}/preview.png"),
-        ("GET", f"/v1/jobs/{job}/image.exr"), ("GET", f"/v1/jobs/{job}/tiles/0.exr"), ("GET", f"/v1/jobs/{job}/events"),
-        ("GET", "/v1/workers"), ("GET", "/metrics"), ("POST", "/v1/assets"), ("POST", "/v1/session"),
+        ("POST", "/v1/jobs"),
+        ("GET", "/v1/jobs"),
+        ("GET", f"/v1/jobs/{job}"),
+        ("POST", f"/v1/jobs/{job}/cancel"),
+        ("POST", f"/v1/jobs/{job}/retry"),
+        ("DELETE", f"/v1/jobs/{job}"),
+        ("GET", f"/v1/jobs/{job}/preview.png"),
+        ("GET", f"/v1/jobs/{job}/image.exr"),
+        ("GET", f"/v1/jobs/{job}/tiles/0.exr"),
+        ("GET", f"/v1/jobs/{job}/events"),
+        ("GET", "/v1/workers"),
+        ("GET", "/metrics"),
+        ("POST", "/v1/assets"),
+        ("POST", "/v1/session"),
     ]
     for method, path in refused:
         r = worker.request(method, path, json=tiny_scene() if path == "/v1/jobs" else None)
@@ -199,8 +213,13 @@ def test_the_session_cookie_reads_but_never_writes(farm, client, job):
             first = next(line for line in es.iter_lines() if line.startswith("event:"))
             assert first == "event: snapshot"
         # A forged cross-site request carries the cookie too: it must change nothing.
-        for method, path in (("POST", f"/v1/jobs/{job}/retry"), ("DELETE", f"/v1/jobs/{job}"), ("POST", "/v1/jobs"),
-                             ("PUT", f"/v1/jobs/{job}/tiles/0.exr?fence=1&worker=w"), ("POST", "/v1/session")):
+        for method, path in (
+            ("POST", f"/v1/jobs/{job}/retry"),
+            ("DELETE", f"/v1/jobs/{job}"),
+            ("POST", "/v1/jobs"),
+            ("PUT", f"/v1/jobs/{job}/tiles/0.exr?fence=1&worker=w"),
+            ("POST", "/v1/session"),
+        ):
             assert browser.request(method, path, content=b"{}").status_code == 401, (method, path)
         assert browser.get(f"/v1/jobs/{job}/scene").status_code == 401, "the cookie is the client's, for client reads"
     assert client.get(f"/v1/jobs/{job}").json()["state"] == "cancelled"
@@ -253,16 +272,32 @@ def test_urls_cannot_read_outside_the_storage_directory(farm, client, job):
     real = client.get("/v1/jobs").json()  # the routes work with this token
     assert real["jobs"]
     attempts = [
-        "/v1/assets/../secret.txt", "/v1/assets/..%2fsecret.txt", "/v1/assets/..%2F..%2Foutside.txt",
-        "/v1/assets/%2e%2e%2f%2e%2e%2fsecret.txt", "/v1/assets/..%5c..%5csecret.txt", "/v1/assets/%2Fetc%2Fpasswd",
-        "/v1/assets/" + "../" * 6 + "etc/passwd", "/v1/assets/....//....//secret.txt",
-        f"/v1/jobs/{job}/tiles/..%2fsecret.exr", f"/v1/jobs/{job}/tiles/../secret.exr", f"/v1/jobs/{job}/tiles/-1.exr",
-        f"/v1/jobs/{job}/tiles/%2e%2e%2f%2e%2e%2f%2e%2e%2fsecret.exr", f"/v1/jobs/{job}/tiles/0x1.exr",
-        "/v1/jobs/..%2f..%2fsecret.txt/scene", "/v1/jobs/%2e%2e/scene", f"/v1/jobs/{job}/../../secret.txt",
-        "/v1/jobs/..%2f..%2f/image.exr", "/v1/jobs/%2e%2e%2f%2e%2e%2foutside.txt%00/preview.png",
-        "/static/../../../../../etc/passwd", "/static/..%2f..%2fdeps.py", "/static/%2e%2e/routes/dashboard.py",
-        "/static/%2e%2e%2f%2e%2e%2fsettings.py", "/static/..%5c..%5cdeps.py", "/static//etc/passwd",
-        "/" + "..%2f" * 8 + "etc/passwd", "//etc/passwd",
+        "/v1/assets/../secret.txt",
+        "/v1/assets/..%2fsecret.txt",
+        "/v1/assets/..%2F..%2Foutside.txt",
+        "/v1/assets/%2e%2e%2f%2e%2e%2fsecret.txt",
+        "/v1/assets/..%5c..%5csecret.txt",
+        "/v1/assets/%2Fetc%2Fpasswd",
+        "/v1/assets/" + "../" * 6 + "etc/passwd",
+        "/v1/assets/....//....//secret.txt",
+        f"/v1/jobs/{job}/tiles/..%2fsecret.exr",
+        f"/v1/jobs/{job}/tiles/../secret.exr",
+        f"/v1/jobs/{job}/tiles/-1.exr",
+        f"/v1/jobs/{job}/tiles/%2e%2e%2f%2e%2e%2f%2e%2e%2fsecret.exr",
+        f"/v1/jobs/{job}/tiles/0x1.exr",
+        "/v1/jobs/..%2f..%2fsecret.txt/scene",
+        "/v1/jobs/%2e%2e/scene",
+        f"/v1/jobs/{job}/../../secret.txt",
+        "/v1/jobs/..%2f..%2f/image.exr",
+        "/v1/jobs/%2e%2e%2f%2e%2e%2foutside.txt%00/preview.png",
+        "/static/../../../../../etc/passwd",
+        "/static/..%2f..%2fdeps.py",
+        "/static/%2e%2e/routes/dashboard.py",
+        "/static/%2e%2e%2f%2e%2e%2fsettings.py",
+        "/static/..%5c..%5cdeps.py",
+        "/static//etc/passwd",
+        "/" + "..%2f" * 8 + "etc/passwd",
+        "//etc/passwd",
     ]
     for path in attempts:
         status, body = raw_get(farm, path)

@@ -79,9 +79,18 @@ def sample(device, program, material, wo, eta=1.0, n=N, seed=3):
 
     wi = cla.empty(device.queue, n, cl.cltypes.float4)
     w = cla.empty(device.queue, n, cl.cltypes.float4)
-    program.bsdf_sample_k(device.queue, (device.global_size(n),), (device.local_size,),
-                          _mat_buffer(device, material), wo, np.float32(eta), np.uint32(seed), np.int32(n),
-                          wi.data, w.data)
+    program.bsdf_sample_k(
+        device.queue,
+        (device.global_size(n),),
+        (device.local_size,),
+        _mat_buffer(device, material),
+        wo,
+        np.float32(eta),
+        np.uint32(seed),
+        np.int32(n),
+        wi.data,
+        w.data,
+    )
     a, b = wi.get(), w.get()
     as3 = lambda x: np.stack([x["x"], x["y"], x["z"]], -1).astype(np.float64)
     return as3(a), a["w"].astype(np.float64), as3(b), b["w"].astype(np.float64)
@@ -95,8 +104,16 @@ def evaluate(device, program, material, wo, dirs):
     flat[:, :3] = dirs.reshape(-1, 3)
     buf = cla.to_device(device.queue, flat.view(cl.cltypes.float4).ravel())
     out = cla.empty(device.queue, len(flat), cl.cltypes.float4)
-    program.bsdf_eval_k(device.queue, (device.global_size(len(flat)),), (device.local_size,),
-                        _mat_buffer(device, material), wo, np.int32(len(flat)), buf.data, out.data)
+    program.bsdf_eval_k(
+        device.queue,
+        (device.global_size(len(flat)),),
+        (device.local_size,),
+        _mat_buffer(device, material),
+        wo,
+        np.int32(len(flat)),
+        buf.data,
+        out.data,
+    )
     o = out.get()
     f = np.stack([o["x"], o["y"], o["z"]], -1).reshape(dirs.shape[:-1] + (3,)).astype(np.float64)
     return f, o["w"].reshape(dirs.shape[:-1]).astype(np.float64)
@@ -198,7 +215,7 @@ def test_conductor_and_mirror(device, program, theta):
     gold = Conductor()
     wi, _, weight, delta = sample(device, program, gold, wo, n=1000)
     assert np.all(delta == 1)
-    expected = [fresnel_conductor_f64(np.cos(np.radians(theta)), e, k) for e, k in zip(gold.eta, gold.k)]
+    expected = [fresnel_conductor_f64(np.cos(np.radians(theta)), e, k) for e, k in zip(gold.eta, gold.k, strict=False)]
     np.testing.assert_allclose(weight, np.broadcast_to(expected, weight.shape), rtol=1e-4)
     np.testing.assert_allclose(wi, np.broadcast_to([-wo[0], -wo[1], wo[2]], wi.shape), atol=1e-6)
     wi, _, weight, _ = sample(device, program, Mirror(reflectance=(0.9, 0.8, 0.7)), wo, n=1000)

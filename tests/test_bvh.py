@@ -9,8 +9,8 @@ import time
 
 import numpy as np
 import pytest
-
 from geometry_kernels import closest_of, device, random_unit, ref_spheres, ref_triangles
+
 from worker.bvh.build import EMPTY_REF, NODE_FLOATS, SPH_ROWS, TRI_ROWS, build_bvh, decode_leaf
 from worker.geometry import GeometryBuffers, RayQueries
 
@@ -53,8 +53,8 @@ def _reference_block(o, d, tris, sph):
 def reference(o, d, tris, sph, block=128):
     """Per ray: brute-force best (prim, t), the runner-up t, and whether the ray is 'clear'
     (no primitive near its best hit is within EDGE of an edge, tangency or its surface)."""
-    out = [_reference_block(o[i:i + block], d[i:i + block], tris, sph) for i in range(0, len(o), block)]
-    return tuple(np.concatenate(x) for x in zip(*out))
+    out = [_reference_block(o[i : i + block], d[i : i + block], tris, sph) for i in range(0, len(o), block)]
+    return tuple(np.concatenate(x) for x in zip(*out, strict=False))
 
 
 @pytest.fixture(scope="module")
@@ -223,7 +223,7 @@ def _walk(bvh, tris, sph):
         kind, npk, off = decode_leaf(ref)
         rows = TRI_ROWS if kind == 0 else SPH_ROWS
         for p in range(npk):
-            pk = bvh.prims[(off + p * rows) * W:(off + (p + 1) * rows) * W].reshape(rows, W)
+            pk = bvh.prims[(off + p * rows) * W : (off + (p + 1) * rows) * W].reshape(rows, W)
             ids = pk[rows - 1].view(np.int32)
             seen[kind].extend(np.unique(ids).tolist())
             if kind == 0:
@@ -252,8 +252,8 @@ def _walk(bvh, tris, sph):
                 sub = nodes[ref]
                 valid = children[ref] != EMPTY_REF
                 for a in range(3):
-                    assert np.all(sub[16 * a:16 * a + 8][valid] >= lo[a])
-                    assert np.all(sub[16 * a + 8:16 * a + 16][valid] <= hi[a])
+                    assert np.all(sub[16 * a : 16 * a + 8][valid] >= lo[a])
+                    assert np.all(sub[16 * a + 8 : 16 * a + 16][valid] <= hi[a])
                 node(ref, depth + 1)
             else:
                 leaf(ref, lo, hi)

@@ -68,8 +68,13 @@ def test_camera_validation():
     from service.scene import SceneError
 
     with pytest.raises(SceneError, match=r"camera.up: must not be parallel"):
-        validate_scene({"camera": {"eye": [0, 0, 0], "target": [0, 1, 0], "up": [0, 1, 0], "fov": 40},
-                        "film": {"width": 4, "height": 4}, "lights": [{"type": "environment", "radiance": 1}]})
+        validate_scene(
+            {
+                "camera": {"eye": [0, 0, 0], "target": [0, 1, 0], "up": [0, 1, 0], "fov": 40},
+                "film": {"width": 4, "height": 4},
+                "lights": [{"type": "environment", "radiance": 1}],
+            }
+        )
 
 
 def test_kernel_rays_equal_mitsuba_rays(device):
@@ -85,8 +90,20 @@ def test_kernel_rays_equal_mitsuba_rays(device):
     film_buf = cla.to_device(device.queue, film.view(cl.cltypes.float2).ravel())
     out = cla.empty(device.queue, len(film), cl.cltypes.float4)
     kernel = cl.Kernel(device.program(kernels.source_from_text(KERNEL)), "rays")
-    kernel(device.queue, (device.global_size(len(film)),), (device.local_size,), cv["origin"], cv["right"], cv["up"],
-           cv["forward"], np.int32(w), np.int32(h), np.int32(len(film)), film_buf.data, out.data)
+    kernel(
+        device.queue,
+        (device.global_size(len(film)),),
+        (device.local_size,),
+        cv["origin"],
+        cv["right"],
+        cv["up"],
+        cv["forward"],
+        np.int32(w),
+        np.int32(h),
+        np.int32(len(film)),
+        film_buf.data,
+        out.data,
+    )
     got = out.get()
     got = np.stack([got["x"], got["y"], got["z"]], -1)
     want = np.array([ref[k]["d"] for k in ref])

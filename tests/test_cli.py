@@ -11,8 +11,8 @@ import time
 
 import httpx
 import pytest
-
 from farm_fixtures import REPO, assert_same_image, render_in_process, shared_farm, slow_spp, tiny_scene  # noqa: F401
+
 from service.localfarm import free_port, python_env
 
 TRI_OBJ = "v -0.5 0.2 0.8\nv 0.5 0.2 0.8\nv 0 1.2 0.8\nf 1 2 3\n"
@@ -24,8 +24,14 @@ def clean_env(**extra) -> dict:
 
 
 def clfarm(*args, env=None, timeout=120, **kw) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "service.cli", *map(str, args)], env=env or clean_env(),
-                          capture_output=True, text=True, timeout=timeout, cwd=kw.get("cwd", REPO))
+    return subprocess.run(
+        [sys.executable, "-m", "service.cli", *map(str, args)],
+        env=env or clean_env(),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=kw.get("cwd", REPO),
+    )
 
 
 def write_texture(path) -> None:
@@ -144,8 +150,13 @@ def test_no_farm_configured_is_a_clear_error():
 
 def test_up_runs_the_farm_and_ctrl_c_stops_all_of_it(tmp_path, scene_file):
     port = free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "service.cli", "--data", str(tmp_path / "data"), "up", "--workers", "1",
-                             "--port", str(port)], env=clean_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "service.cli", "--data", str(tmp_path / "data"), "up", "--workers", "1", "--port", str(port)],
+        env=clean_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     url = f"http://127.0.0.1:{port}"
     try:
         deadline = time.monotonic() + 60

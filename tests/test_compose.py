@@ -15,8 +15,8 @@ import tomllib
 import httpx
 import pytest
 import yaml
-
 from farm_fixtures import REPO, assert_same_image, render_in_process, tiny_scene
+
 from service.client import FarmClient
 from service.localfarm import free_port, python_env
 from service.redis_server import find_redis_server

@@ -61,7 +61,7 @@ def test_block_errors_are_noise_sized(ours_and_reference, k, mean_tol, max_tol):
 def test_the_light_and_walls_are_where_mitsuba_has_them(ours_and_reference):
     ours, ref = ours_and_reference
     lum = lambda a: a @ np.array([0.2126, 0.7152, 0.0722])
-    bright_ref = lum(ref) > 5.0      # pixels that see the emitter
+    bright_ref = lum(ref) > 5.0  # pixels that see the emitter
     bright_ours = lum(ours) > 5.0
     assert bright_ref.sum() > 20
     assert (bright_ref ^ bright_ours).sum() <= 0.1 * bright_ref.sum()

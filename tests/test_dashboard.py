@@ -16,7 +16,6 @@ from pathlib import Path
 
 import httpx
 import pytest
-
 from farm_fixtures import start_farm, tiny_scene
 
 CHROMIUM = "/usr/bin/chromium"
@@ -24,8 +23,9 @@ CLIENT, WORKER = "dash-client-token", "dash-worker-token"
 
 if not os.path.exists(CHROMIUM):
     if shutil.which("apt-get") is None:
-        pytest.skip(f"dashboard tests need Debian's chromium at {CHROMIUM}; this system has no apt-get to install it",
-                    allow_module_level=True)
+        pytest.skip(
+            f"dashboard tests need Debian's chromium at {CHROMIUM}; this system has no apt-get to install it", allow_module_level=True
+        )
     pytest.fail(f"dashboard tests need chromium: apt-get install -y chromium (no {CHROMIUM})", pytrace=False)
 
 playwright_api = pytest.importorskip("playwright.sync_api", reason="pip install playwright (the test extra)")
@@ -54,7 +54,8 @@ def rest(farm):
 def browser():
     with playwright_api.sync_playwright() as p:
         b = p.chromium.launch(
-            executable_path=CHROMIUM, headless=True,
+            executable_path=CHROMIUM,
+            headless=True,
             args=["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-dev-shm-usage"],
         )
         try:
@@ -188,8 +189,11 @@ def test_cancel_a_job_from_the_jobs_table(page, farm, rest, shots):
     # The state filter shows only cancelled jobs.
     page.click(".chip[data-filter='cancelled']")
     wait_js(page, "location.hash === '#/?state=cancelled'")
-    wait_js(page, f"document.querySelector(\"#jobs-table tr[data-job='{jid}']\") && "
-            "[...document.querySelectorAll('#jobs-table tbody tr')].every(r => r.dataset.state === 'cancelled')")
+    wait_js(
+        page,
+        f"document.querySelector(\"#jobs-table tr[data-job='{jid}']\") && "
+        "[...document.querySelectorAll('#jobs-table tbody tr')].every(r => r.dataset.state === 'cancelled')",
+    )
 
 
 def test_workers_table(page, farm, shots):

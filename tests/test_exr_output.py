@@ -10,7 +10,7 @@ import pytest
 
 from service import __version__
 from service.imaging.assemble import FilmAccumulator
-from service.imaging.exr import read_exr, write_exr, frame_metadata
+from service.imaging.exr import frame_metadata, read_exr, write_exr
 from service.imaging.preview import write_png
 from service.protocol.tile_result import TileResult
 from service.scene import validate_scene
@@ -21,11 +21,14 @@ from tests.scenes import cornell_path
 def random_tile_result(rng, scene, tile):
     region = splat_region(tile, scene.film)
     return TileResult(
-        tile=tile, region=region,
+        tile=tile,
+        region=region,
         sum_wl=rng.random((region.height, region.width, 4), dtype=np.float32),
         sum_w=rng.random((region.height, region.width), dtype=np.float32) + 0.1,
         aov_sum=rng.random((tile.height, tile.width, 7), dtype=np.float32),
-        aov_count=np.full((tile.height, tile.width), 8, np.float32), samples=tile.pixels * 8, seconds=0.25,
+        aov_count=np.full((tile.height, tile.width), 8, np.float32),
+        samples=tile.pixels * 8,
+        seconds=0.25,
     )
 
 
@@ -91,6 +94,13 @@ def test_assembly_adds_each_tile_once():
     acc.add(r)  # a duplicate delivery
     np.testing.assert_array_equal(acc.sum_wl, before)
     with pytest.raises(ValueError):
-        acc.add(TileResult(tile=Tile(99, 300, 300, 310, 310), region=Tile(99, 300, 300, 310, 310),
-                           sum_wl=np.zeros((10, 10, 4), np.float32), sum_w=np.zeros((10, 10), np.float32),
-                           aov_sum=np.zeros((10, 10, 7), np.float32), aov_count=np.zeros((10, 10), np.float32)))
+        acc.add(
+            TileResult(
+                tile=Tile(99, 300, 300, 310, 310),
+                region=Tile(99, 300, 300, 310, 310),
+                sum_wl=np.zeros((10, 10, 4), np.float32),
+                sum_w=np.zeros((10, 10), np.float32),
+                aov_sum=np.zeros((10, 10, 7), np.float32),
+                aov_count=np.zeros((10, 10), np.float32),
+            )
+        )

@@ -9,7 +9,6 @@ import signal
 import time
 
 import pytest
-
 from farm_fixtures import REPO, TESTS, assert_same_image, farm_factory, render_in_process, slow_spp, tiny_scene  # noqa: F401
 
 FAULTY_ENV = {"PYTHONPATH": f"{TESTS}{os.pathsep}{REPO}"}
@@ -18,6 +17,8 @@ FAULTY_ENV = {"PYTHONPATH": f"{TESTS}{os.pathsep}{REPO}"}
 def slow() -> dict:
     """Two 16x16 tiles of ~1.5 s each here: long enough to be caught mid-render."""
     return dict(width=32, height=16, tile=16, spp=slow_spp(1.5), seed=5)
+
+
 @pytest.fixture(scope="module")
 def slow_reference():
     scene = tiny_scene(**slow())

@@ -21,10 +21,17 @@ import time
 
 import numpy as np
 import pytest
-
 from farm_fixtures import (  # noqa: F401
-    REPO, TESTS, assert_same_image, farm_factory, redis_server, render_in_process, shared_farm, tiny_scene,
+    REPO,
+    TESTS,
+    assert_same_image,
+    farm_factory,
+    redis_server,
+    render_in_process,
+    shared_farm,
+    tiny_scene,
 )
+
 from service.protocol.photons import PHOTON_DTYPE, photons_from_bytes, photons_to_bytes
 from service.protocol.queue import Queue, Stage, Task, connect
 
@@ -156,11 +163,22 @@ def test_a_worker_failing_photon_tasks_is_blocklisted(queue):
 
 # --- farm level: real redis-server, uvicorn, worker processes and kernels ---------------------
 
+
 def photon_scene(**integ) -> dict:
     """32x32 (4 tiles), 2 passes of 3 photon tasks: a few hundred ms of kernels in all."""
     d = tiny_scene(width=32, height=32, tile=16, name="photon")
-    d["integrator"] = {"type": "photon", "spp": 4, "photons": 6000, "photon_tasks": 3, "passes": 2,
-                       "max_depth": 4, "radius": 0.15, "seed": 3, "direct_lighting": "photons", **integ}
+    d["integrator"] = {
+        "type": "photon",
+        "spp": 4,
+        "photons": 6000,
+        "photon_tasks": 3,
+        "passes": 2,
+        "max_depth": 4,
+        "radius": 0.15,
+        "seed": 3,
+        "direct_lighting": "photons",
+        **integ,
+    }
     return d
 
 
@@ -204,8 +222,16 @@ def test_a_photon_job_through_the_farm_equals_the_in_process_render(shared_farm,
     assert max(i for i, k in enumerate(kinds) if k == "photon") < stage_at < kinds.index("tile")
     # The gather workers fetched each pass's map from the API, which stored it once.
     photons_dir = shared_farm.data / "jobs" / jid / "photons"
-    assert sorted(p.name for p in photons_dir.iterdir()) == ["0-0.npy", "0-1.npy", "0-2.npy", "0.npy",
-                                                             "1-0.npy", "1-1.npy", "1-2.npy", "1.npy"]
+    assert sorted(p.name for p in photons_dir.iterdir()) == [
+        "0-0.npy",
+        "0-1.npy",
+        "0-2.npy",
+        "0.npy",
+        "1-0.npy",
+        "1-1.npy",
+        "1-2.npy",
+        "1.npy",
+    ]
     from service.scene import validate_scene
     from worker.render import SceneRenderer
 
@@ -246,8 +272,12 @@ def test_photon_uploads_are_fenced_validated_and_served_once_per_pass(farm_facto
 
     def put(chunk, body, fence=None):
         fence = fence or (t0 if chunk == 0 else t1).fence
-        return http.put(f"/v1/jobs/{jid}/photons/0/{chunk}.npy", params={"fence": fence, "worker": "w-test", "seconds": 0.5},
-                        content=body, headers={"content-type": "application/octet-stream"})
+        return http.put(
+            f"/v1/jobs/{jid}/photons/0/{chunk}.npy",
+            params={"fence": fence, "worker": "w-test", "seconds": 0.5},
+            content=body,
+            headers={"content-type": "application/octet-stream"},
+        )
 
     def photons(n, seed):
         a = np.zeros(n, PHOTON_DTYPE)

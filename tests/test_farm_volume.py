@@ -16,7 +16,6 @@ import sys
 
 import numpy as np
 import pytest
-
 from farm_fixtures import REPO, assert_same_image, shared_farm  # noqa: F401
 
 FLOOR_OBJ = "v -3 -1 -3\nv 3 -1 -3\nv 3 -1 3\nv -3 -1 3\nf 1 3 2\nf 1 4 3\n"
@@ -27,7 +26,7 @@ def shell_grid(n: int = 24) -> np.ndarray:
     c = (np.arange(n) + 0.5) / n * 2 - 1
     z, y, x = np.meshgrid(c, c, c, indexing="ij")
     r = np.sqrt(x * x + y * y + z * z)
-    return (np.clip(1 - r, 0, 1) + 0.8 * np.exp(-((r - 0.6) / 0.08) ** 2)).astype(np.float32)
+    return (np.clip(1 - r, 0, 1) + 0.8 * np.exp(-(((r - 0.6) / 0.08) ** 2))).astype(np.float32)
 
 
 def volume_scene(volume: dict) -> dict:
@@ -42,7 +41,8 @@ def volume_scene(volume: dict) -> dict:
         "volume": {
             "bounds": {"min": [-1, -1, -1], "max": [1, 1, 1]},
             "transfer": {"points": [[0, 0, 0, 0, 0], [0.3, 0.2, 0.5, 1.0, 0.3], [1.0, 1.0, 0.6, 0.2, 0.9]]},
-            "step": 0.03, "reference_step": 0.1,
+            "step": 0.03,
+            "reference_step": 0.1,
             "shading": {"kd": 0.8, "ks": 0.2, "exponent": 16, "ambient": 0.3},
             **volume,
         },
@@ -64,8 +64,9 @@ def test_a_volume_scene_submitted_by_path_renders_as_in_process(shared_farm, sce
     from worker.render import render_frame
 
     env = {**os.environ, "CLFARM_URL": shared_farm.url, "PYTHONPATH": str(REPO)}
-    sub = subprocess.run([sys.executable, "-m", "service.cli", "submit", str(scene_dir), "--wait"],
-                         env=env, capture_output=True, text=True, timeout=120)
+    sub = subprocess.run(
+        [sys.executable, "-m", "service.cli", "submit", str(scene_dir), "--wait"], env=env, capture_output=True, text=True, timeout=120
+    )
     assert sub.returncode == 0, sub.stderr
     jid = sub.stdout.strip().splitlines()[0]
     job = shared_farm.client.job(jid)

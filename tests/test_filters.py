@@ -42,8 +42,18 @@ def eval_filter(device):
         code, r, p0, p1 = filter_params(f)
         xs = cla.to_device(device.queue, np.ascontiguousarray(x, np.float32))
         out = cla.empty_like(xs)
-        kernel(device.queue, (device.global_size(len(x)),), (device.local_size,), np.int32(code), np.float32(r),
-               np.float32(p0), np.float32(p1), np.int32(len(x)), xs.data, out.data)
+        kernel(
+            device.queue,
+            (device.global_size(len(x)),),
+            (device.local_size,),
+            np.int32(code),
+            np.float32(r),
+            np.float32(p0),
+            np.float32(p1),
+            np.int32(len(x)),
+            xs.data,
+            out.data,
+        )
         return out.get().astype(np.float64)
 
     return run

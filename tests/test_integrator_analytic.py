@@ -29,10 +29,19 @@ def render(d):
 
 def inside_sphere_scene(**kw):
     return scene(
-        [{"type": "sphere", "radius": 1.0, "flip_normals": True,
-          "material": {"type": "diffuse", "reflectance": 0.5}, **kw.pop("sphere", {})}],
+        [
+            {
+                "type": "sphere",
+                "radius": 1.0,
+                "flip_normals": True,
+                "material": {"type": "diffuse", "reflectance": 0.5},
+                **kw.pop("sphere", {}),
+            }
+        ],
         cam=camera((0, 0, 0), (0, 0, -1), fov=90.0),
-        max_depth=200, rr_depth=3, **kw,
+        max_depth=200,
+        rr_depth=3,
+        **kw,
     )
 
 
@@ -65,11 +74,16 @@ FURNACE = [
 @pytest.mark.parametrize("name,material,tol", FURNACE, ids=[f[0] for f in FURNACE])
 def test_white_furnace(name, material, tol):
     L_env = 0.6
-    img = render(scene(
-        [{"type": "sphere", "radius": 0.8, "material": material}],
-        lights=[{"type": "environment", "radiance": L_env}],
-        cam=camera((0, 0, 3), (0, 0, 0), fov=40.0), spp=32, max_depth=64, rr_depth=64,
-    ))
+    img = render(
+        scene(
+            [{"type": "sphere", "radius": 0.8, "material": material}],
+            lights=[{"type": "environment", "radiance": L_env}],
+            cam=camera((0, 0, 3), (0, 0, 0), fov=40.0),
+            spp=32,
+            max_depth=64,
+            rr_depth=64,
+        )
+    )
     rgb = img.rgba[..., :3]
     covered = img.rgba[..., 3] > 0.999
     assert covered.sum() > 50, "the sphere should fill the middle of the frame"
@@ -83,13 +97,14 @@ def test_sphere_light_irradiance_on_a_plane():
     # A 2x2 diffuse floor at y = 0 seen from straight above; the emitter hangs at height h.
     d = scene(
         [
-            {"type": "rectangle", "material": {"type": "diffuse", "reflectance": rho},
-             "transform": [{"rotate_x": -90}]},
-            {"type": "sphere", "center": [0.0, h, 0.0], "radius": R, "emission": Le,
-             "material": {"type": "diffuse", "reflectance": 0.0}},
+            {"type": "rectangle", "material": {"type": "diffuse", "reflectance": rho}, "transform": [{"rotate_x": -90}]},
+            {"type": "sphere", "center": [0.0, h, 0.0], "radius": R, "emission": Le, "material": {"type": "diffuse", "reflectance": 0.0}},
         ],
         cam=camera((0.0, 3.0, 0.0), (0.0, 0.0, 0.0), fov=30.0, up=(0.0, 0.0, -1.0)),
-        width=W, height=W, spp=64, max_depth=2,
+        width=W,
+        height=W,
+        spp=64,
+        max_depth=2,
     )
     sc = validate_scene(d)
     img = render(d)

@@ -22,13 +22,22 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from geometry_kernels import random_unit, ref_triangles, run_pairs
 
 import kernels
-from geometry_kernels import random_unit, ref_triangles, run_pairs
 from service.scene import validate_scene
 from tests.scenes import scene
 from worker.bvh.build import (
-    EMPTY_REF, LEAF_PAR, LEAF_SPH, LEAF_TRI, NODE_FLOATS, PAR_ROWS, SPH_ROWS, TRI_ROWS, build_bvh, closure_slack,
+    EMPTY_REF,
+    LEAF_PAR,
+    LEAF_SPH,
+    LEAF_TRI,
+    NODE_FLOATS,
+    PAR_ROWS,
+    SPH_ROWS,
+    TRI_ROWS,
+    build_bvh,
+    closure_slack,
     decode_leaf,
 )
 from worker.geometry import PAR_CLOSURE_TOL, GeometryBuffers, RayQueries, find_parallelograms, parallelogram_mask
@@ -37,7 +46,6 @@ from worker.scene_compile import _BOX_QUADS, _QUAD_TRIS, compile_scene
 ROOT = Path(__file__).resolve().parents[1]
 TRI_TOL = 1.5e-7  # kernels/geometry/triangle_intersector_moeller.cl
 NO_HIT = np.iinfo(np.int32).min
-
 
 
 @pytest.fixture(scope="module")
@@ -94,10 +102,11 @@ def pair_triangles(corners):
 
 # ---- single parallelograms ------------------------------------------------------------
 
+
 def test_random_rays_match_float64_and_the_triangle_pair(dev):
     rng = np.random.default_rng(11)
     corners = random_parallelograms(rng, 200)
-    assert (closure_slack(corners) > 0).mean() > 0.5   # most float32 corners do not close exactly
+    assert (closure_slack(corners) > 0).mean() > 0.5  # most float32 corners do not close exactly
     n = 1500
     o = rng.uniform(-4, 4, (n, 3)).astype(np.float32)
     tgt = corners[rng.integers(0, len(corners), n)].mean(axis=1) + rng.normal(scale=0.3, size=(n, 3))
@@ -125,7 +134,7 @@ def test_random_rays_match_float64_and_the_triangle_pair(dev):
     tt, tu, tv, thit, tmargin, _ = ref_triangles(o, d, tris)
     tt, tu, tv = (x.reshape(n, -1, 2) for x in (tt, tu, tv))
     thit, tmargin = thit.reshape(n, -1, 2), tmargin.reshape(n, -1, 2)
-    tri_clear = np.all(np.abs(tmargin) > 1e-4, axis=2)   # neither triangle near one of its edges
+    tri_clear = np.all(np.abs(tmargin) > 1e-4, axis=2)  # neither triangle near one of its edges
     sel = tri_clear & clear & (cos > 0.05)
     assert np.array_equal(hit[sel], thit.any(axis=2)[sel])
     sel &= hit
@@ -157,12 +166,14 @@ def test_degenerate_parallelograms_and_rays_in_the_plane_never_hit(dev):
     p = rng.uniform(-1, 1, (150, 3))
     q = rng.uniform(-1, 1, (150, 3))
     s = rng.uniform(-2, 2, (150, 1))
-    degenerate = np.concatenate([
-        np.stack([p, p, p, p], 1),                            # a point
-        np.stack([p, q, q, p], 1),                            # e2 = 0
-        np.stack([p, p, q, q], 1),                            # e1 = 0
-        np.stack([p, q, q + s * (q - p), p + s * (q - p)], 1),  # e2 parallel to e1
-    ]).astype(np.float32)
+    degenerate = np.concatenate(
+        [
+            np.stack([p, p, p, p], 1),  # a point
+            np.stack([p, q, q, p], 1),  # e2 = 0
+            np.stack([p, p, q, q], 1),  # e1 = 0
+            np.stack([p, q, q + s * (q - p), p + s * (q - p)], 1),  # e2 parallel to e1
+        ]
+    ).astype(np.float32)
     n = 400
     k = rng.integers(0, len(degenerate), n)
     w = rng.random((n, 1))
@@ -210,14 +221,16 @@ def test_tolerance_bounds_the_rounding_error_with_margin(dev):
         dk = closure_slack(corners).astype(np.float64)[None]
         tol = raw[..., 3].astype(np.float64) * (TRI_TOL * esc) / (TRI_TOL * esc + dk)  # the rounding part
         dev_uu, dev_vv, dev_det = (raw[..., i].astype(np.float64) for i in range(3))
-        err = np.maximum.reduce([np.abs(dev_uu - uu), np.abs(dev_vv - vv),
-                                 np.abs((dev_det - dev_uu) - (det - uu)), np.abs((dev_det - dev_vv) - (det - vv))])
+        err = np.maximum.reduce(
+            [np.abs(dev_uu - uu), np.abs(dev_vv - vv), np.abs((dev_det - dev_uu) - (det - uu)), np.abs((dev_det - dev_vv) - (det - vv))]
+        )
         worst = max(worst, float(np.max((err / tol)[ok])))
     print(f"largest rounding error: {worst:.3f} of the tolerance")
     assert 0.01 < worst < 0.5, f"rounding error reached {worst:.3f} of the tolerance"
 
 
 # ---- watertightness -------------------------------------------------------------------
+
 
 def affine(rng, offset=0.0, shear=0.3):
     """A random rotation with some shear and scale, and a translation."""
@@ -240,17 +253,18 @@ def tiled_box(rng, k, offset=0.0, jitter=0.0):
         o, u, v = q[0], q[1] - q[0], q[3] - q[0]
         for i in range(k):
             for j in range(k):
-                c = np.array([o + g[i] * u + g[j] * v, o + g[i + 1] * u + g[j] * v,
-                              o + g[i + 1] * u + g[j + 1] * v, o + g[i] * u + g[j + 1] * v])
+                c = np.array(
+                    [o + g[i] * u + g[j] * v, o + g[i + 1] * u + g[j] * v, o + g[i + 1] * u + g[j + 1] * v, o + g[i] * u + g[j + 1] * v]
+                )
                 tris.append(c[_QUAD_TRIS])
     p = np.concatenate(tris).reshape(-1, 3)
     if jitter:
         h = np.sin(p @ np.array([[12.9898, 4.1414, 93.989], [78.233, 39.346, 11.135], [37.719, 73.156, 52.235]]))
-        p = p + (np.modf(h * 43758.5453)[0] * 2.0 - 1.0) * jitter / k   # deterministic per point
+        p = p + (np.modf(h * 43758.5453)[0] * 2.0 - 1.0) * jitter / k  # deterministic per point
     return (p @ m.T + b).reshape(-1, 3, 3).astype(np.float32)
 
 
-JITTER = PAR_CLOSURE_TOL / 3   # closure errors up to ~1.6x the limit: ~80 % of the cells pass it
+JITTER = PAR_CLOSURE_TOL / 3  # closure errors up to ~1.6x the limit: ~80 % of the cells pass it
 
 
 def quad_edge_rays(rng, corners, n, dist_scale, inside, depth=1.0):
@@ -265,7 +279,7 @@ def quad_edge_rays(rng, corners, n, dist_scale, inside, depth=1.0):
     aim = (a + s[:, None] * (b - a)).astype(np.float32)
     center = corners.reshape(-1, 3).astype(np.float64).mean(axis=0)
     radius = np.abs(corners.reshape(-1, 3) - center).max()
-    if inside:   # (convex meshes) half way from the centre to a random point of the hull
+    if inside:  # (convex meshes) half way from the centre to a random point of the hull
         v = corners.reshape(-1, 3).astype(np.float64)
         w = rng.dirichlet(np.ones(6), n)
         hull = np.einsum("nk,nkj->nj", w, v[rng.integers(0, len(v), (n, 6))])
@@ -315,15 +329,15 @@ def test_watertight_closed_meshes(dev, mesh, options):
     rng = np.random.default_rng(15)
     if mesh == "box":
         tris = tiled_box(rng, 1)
-    elif mesh == "tiled-far":   # 30 cell sizes from the origin: float32 corners close to ~1e-6 of the cell
+    elif mesh == "tiled-far":  # 30 cell sizes from the origin: float32 corners close to ~1e-6 of the cell
         tris = tiled_box(rng, 4, offset=6.0)
-    elif mesh == "tiled-jittered":   # cells that are parallelograms only to about PAR_CLOSURE_TOL
+    elif mesh == "tiled-jittered":  # cells that are parallelograms only to about PAR_CLOSURE_TOL
         tris = tiled_box(rng, 6, jitter=JITTER)
     else:
         tris = tiled_box(rng, 6)
     pairs = find_parallelograms(tris)
     assert len(pairs) >= (0.5 if mesh in ("tiled-far", "tiled-jittered") else 1.0) * (len(tris) // 2)  # others: triangles
-    if mesh == "tiled-mixed":   # every third cell stays two triangles
+    if mesh == "tiled-mixed":  # every third cell stays two triangles
         pairs = pairs[np.arange(len(pairs)) % 3 != 0]
     if mesh != "box":
         assert (closure_slack(cells(tris)) > 0).mean() > 0.3
@@ -349,7 +363,7 @@ def _zero_slack(geo):
         kind, npk, off = decode_leaf(ref)
         if kind == LEAF_PAR:
             for p in range(npk):
-                prims[(off + p * PAR_ROWS + 10) * W:(off + p * PAR_ROWS + 11) * W] = 0.0
+                prims[(off + p * PAR_ROWS + 10) * W : (off + p * PAR_ROWS + 11) * W] = 0.0
     return prims
 
 
@@ -371,8 +385,9 @@ def test_closure_slack_keeps_loose_parallelograms_watertight(dev):
     pairs = np.stack([np.arange(0, len(tris), 2), np.arange(1, len(tris), 2)], 1)
     assert not parallelogram_mask(tris, pairs).any()
     bvh = build_bvh(tris, None, pairs=pairs)
-    geo = GeometryBuffers(bvh=bvh, n_triangles=len(tris), n_spheres=0, bounds=np.zeros((2, 3), np.float32),
-                          build_seconds=0.0, parallelograms=pairs)
+    geo = GeometryBuffers(
+        bvh=bvh, n_triangles=len(tris), n_spheres=0, bounds=np.zeros((2, 3), np.float32), build_seconds=0.0, parallelograms=pairs
+    )
     for dist_scale, inside, depth in RAY_SETS:
         o, d = quad_edge_rays(rng, cells(tris), 40_000, dist_scale, inside, depth)
         assert_watertight(RayQueries(dev, geo), o, d, radius_of(tris), inside, f"distance {dist_scale}, inside={inside} {depth}")
@@ -395,6 +410,7 @@ def test_watertight_test_can_fail_without_tolerance(dev):
 
 # ---- the BVH with parallelograms --------------------------------------------------------
 
+
 def mixed_scene(rng, n_par=600, n_tri=600, n_sph=60):
     """Random parallelograms (as triangle pairs, half of them with the swapped winding
     (p0, p2, p1), (p0, p3, p2) that scene_compile makes for mirrored shapes, paired the
@@ -408,7 +424,7 @@ def mixed_scene(rng, n_par=600, n_tri=600, n_sph=60):
     tris = np.concatenate([pt.reshape(-1, 3, 3), lone])
     j = 2 * np.arange(n_par)
     pairs = np.where(flip[:, None], np.stack([j + 1, j], 1), np.stack([j, j + 1], 1))
-    perm = rng.permutation(len(tris))          # pairs anywhere in the triangle list
+    perm = rng.permutation(len(tris))  # pairs anywhere in the triangle list
     tris = tris[np.argsort(perm)]
     pairs = perm[pairs]
     assert parallelogram_mask(tris, pairs).all()
@@ -465,11 +481,11 @@ def _walk(bvh, tris, pairs, sph):
         assert off % 2 == 0
         for _ in range(npk):
             rows = {LEAF_TRI: TRI_ROWS, LEAF_SPH: SPH_ROWS, LEAF_PAR: PAR_ROWS}[kind]
-            pk = bvh.prims[off * W:(off + rows) * W].reshape(rows, W)
+            pk = bvh.prims[off * W : (off + rows) * W].reshape(rows, W)
             off += rows
             if kind == LEAF_PAR:
                 ia, ib = pk[9].view(np.int32), pk[11].view(np.int32)
-                seen["par"].extend({(int(x), int(y)) for x, y in zip(ia, ib)})
+                seen["par"].extend({(int(x), int(y)) for x, y in zip(ia, ib, strict=False)})
                 a, b = tris[ia], tris[ib]
                 np.testing.assert_array_equal(pk[0:3].T, a[:, 0])
                 np.testing.assert_array_equal(pk[3:6].T, a[:, 1] - a[:, 0])
@@ -559,11 +575,11 @@ def test_parallelogram_input_is_checked():
         "not integers": np.array([[0.0, 1.0]]),
         "shape": [[0, 1, 2]],
     }
-    for what, p in bad.items():
+    for _what, p in bad.items():
         with pytest.raises(ValueError):
             GeometryBuffers.build(tris, None, parallelograms=np.asarray(p))
     trapezoid = tris.copy()
-    trapezoid[0, 1] += 0.1 * (trapezoid[0, 1] - trapezoid[0, 0])   # p1 moved along the edge: not closing
+    trapezoid[0, 1] += 0.1 * (trapezoid[0, 1] - trapezoid[0, 0])  # p1 moved along the edge: not closing
     with pytest.raises(ValueError):
         GeometryBuffers.build(trapezoid, None, parallelograms=ok)
     assert parallelogram_mask(trapezoid, ok).tolist() == [False, True]
@@ -576,12 +592,15 @@ def test_parallelogram_input_is_checked():
 
 # ---- the path tracer's packet traversal, and whole renders --------------------------------
 
+
 @pytest.fixture(scope="module")
 def packet_programs(dev):
     from tests.test_path_packets import PACKET_KERNELS
 
-    return {stack: dev.program(kernels.source_from_text(PACKET_KERNELS, f"#define PT_STACK {stack}\n" if stack else ""),
-                               ("-cl-mad-enable",)) for stack in (0, 2)}
+    return {
+        stack: dev.program(kernels.source_from_text(PACKET_KERNELS, f"#define PT_STACK {stack}\n" if stack else ""), ("-cl-mad-enable",))
+        for stack in (0, 2)
+    }
 
 
 def cornell():
@@ -629,8 +648,14 @@ def _render(sc, pairs: bool):
     if not pairs:
         r.geometry = GeometryBuffers.build(r.compiled.triangles, r.compiled.spheres)
         r.device_geometry = r.geometry.upload(r.device)
-        r.integrator = PathTracer(r.device, sc, r.device_geometry.kernel_args, r.scene_buffers.kernel_args,
-                                  r.compiled.camera, packet_mode=r.integrator.packet_mode)
+        r.integrator = PathTracer(
+            r.device,
+            sc,
+            r.device_geometry.kernel_args,
+            r.scene_buffers.kernel_args,
+            r.compiled.camera,
+            packet_mode=r.integrator.packet_mode,
+        )
     acc = FilmAccumulator(sc.film)
     for t in tile_grid(sc.film):
         acc.add(r.render_tile(t))
@@ -650,8 +675,9 @@ def test_cornell_renders_the_same_image(packet_mode):
     if packet_mode is False:
         from worker.integrators.path import PathTracer
 
-        r.integrator = PathTracer(r.device, sc, r.device_geometry.kernel_args, r.scene_buffers.kernel_args,
-                                  r.compiled.camera, packet_mode=False)
+        r.integrator = PathTracer(
+            r.device, sc, r.device_geometry.kernel_args, r.scene_buffers.kernel_args, r.compiled.camera, packet_mode=False
+        )
         from service.imaging.assemble import FilmAccumulator
         from service.scene.tiles import tile_grid
 
@@ -669,8 +695,10 @@ def test_packet_mode_counts_parallelograms_once():
     from worker.integrators.path import PACKET_MAX_PRIMS
     from worker.render import SceneRenderer
 
-    shapes = [{"type": "rectangle", "transform": [{"scale": 0.04}, {"translate": [(i % 20) * 0.1 - 1, (i // 20) * 0.1 - 0.75, 0]}]}
-              for i in range(300)]
+    shapes = [
+        {"type": "rectangle", "transform": [{"scale": 0.04}, {"translate": [(i % 20) * 0.1 - 1, (i // 20) * 0.1 - 0.75, 0]}]}
+        for i in range(300)
+    ]
     sc = validate_scene(scene(shapes, lights=[{"type": "point", "position": [0, 0, 2], "intensity": 1.0}]))
     r = SceneRenderer(sc)
     assert r.geometry.n_triangles == 600 > PACKET_MAX_PRIMS >= r.geometry.n_primitives == 300
@@ -679,18 +707,21 @@ def test_packet_mode_counts_parallelograms_once():
 
 # ---- scene compilation -------------------------------------------------------------------
 
+
 def test_scene_compile_pairs_rectangles_quads_and_box_faces():
     shapes = [
-        {"type": "rectangle"},                                                         # tris 0, 1
-        {"type": "box", "min": [0, 0, 0], "max": [1, 2, 3],
-         "transform": [{"rotate_y": 30}, {"translate": [0.3, 0.1, -2]}]},              # 2 .. 13
+        {"type": "rectangle"},  # tris 0, 1
+        {"type": "box", "min": [0, 0, 0], "max": [1, 2, 3], "transform": [{"rotate_y": 30}, {"translate": [0.3, 0.1, -2]}]},  # 2 .. 13
         {"type": "quad", "vertices": [[0, 0, 0], [1, 0, 0], [1.5, 1, 0], [0.5, 1, 0]]},  # 14, 15: parallelogram
         {"type": "quad", "vertices": [[0, 0, 0], [1, 0, 0], [0.8, 1, 0], [0.2, 1, 0]]},  # 16, 17: trapezoid
-        {"type": "quad", "vertices": [[0, 0, 0], [1, 0, 0], [1, 1, 0.3], [0, 1, 0]]},    # 18, 19: not planar
-        {"type": "rectangle", "transform": [{"scale": [-1, 1, 1]}]},                   # 20, 21: mirrored
-        {"type": "rectangle", "flip_normals": True, "emission": [1, 1, 1]},             # 22, 23: flipped, a light
-        {"type": "mesh", "vertices": [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]],
-         "indices": [[0, 1, 2], [0, 2, 3]]},                                           # 24, 25: meshes stay triangles
+        {"type": "quad", "vertices": [[0, 0, 0], [1, 0, 0], [1, 1, 0.3], [0, 1, 0]]},  # 18, 19: not planar
+        {"type": "rectangle", "transform": [{"scale": [-1, 1, 1]}]},  # 20, 21: mirrored
+        {"type": "rectangle", "flip_normals": True, "emission": [1, 1, 1]},  # 22, 23: flipped, a light
+        {
+            "type": "mesh",
+            "vertices": [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]],
+            "indices": [[0, 1, 2], [0, 2, 3]],
+        },  # 24, 25: meshes stay triangles
     ]
     cs = compile_scene(validate_scene(scene(shapes)))
     assert len(cs.triangles) == 26

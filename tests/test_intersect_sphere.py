@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from geometry_kernels import device, random_unit, ref_spheres, run_pairs
+
 from worker.geometry import GeometryBuffers, RayQueries
 
 
@@ -94,8 +94,8 @@ def test_tangent_rays(dev):
     o = c + perp * (r * k)[:, None] - axis * rng.uniform(2, 20, (n, 1)) * r[:, None]
     hits = []
     for i in range(0, n, 500):  # one sphere per ray: pair kernel on the diagonal
-        s = np.concatenate([c[i:i + 500], r[i:i + 500, None]], 1).astype(np.float32)
-        res = run_pairs(dev, "sph", s, o[i:i + 500].astype(np.float32), axis[i:i + 500].astype(np.float32))
+        s = np.concatenate([c[i : i + 500], r[i : i + 500, None]], 1).astype(np.float32)
+        res = run_pairs(dev, "sph", s, o[i : i + 500].astype(np.float32), axis[i : i + 500].astype(np.float32))
         hits.append(np.diag(res["t"]) > 0)
     assert np.array_equal(np.concatenate(hits), k < 1)
 

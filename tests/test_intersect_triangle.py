@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from geometry_kernels import (
     bumpy_closed_mesh,
     device,
@@ -15,6 +14,7 @@ from geometry_kernels import (
     ref_triangles,
     run_pairs,
 )
+
 from worker.geometry import GeometryBuffers, RayQueries
 
 TRI_TOL = 1.5e-7  # kernels/geometry/triangle_intersector_moeller.cl
@@ -108,12 +108,14 @@ def test_degenerate_triangles_never_hit(dev):
     p = rng.uniform(-1, 1, (200, 3))
     q = rng.uniform(-1, 1, (200, 3))
     s = rng.uniform(-0.5, 1.5, (200, 1))
-    degenerate = np.concatenate([
-        np.stack([p, p, p], 1),                   # a point
-        np.stack([p, p, q], 1),                   # repeated vertex
-        np.stack([p, q, p + s * (q - p)], 1),     # collinear
-        np.stack([p, q, q], 1),
-    ]).astype(np.float32)
+    degenerate = np.concatenate(
+        [
+            np.stack([p, p, p], 1),  # a point
+            np.stack([p, p, q], 1),  # repeated vertex
+            np.stack([p, q, p + s * (q - p)], 1),  # collinear
+            np.stack([p, q, q], 1),
+        ]
+    ).astype(np.float32)
     n = 400
     # rays aimed at points on the degenerate segments, from random origins
     k = rng.integers(0, len(degenerate), n)
@@ -154,10 +156,13 @@ def test_tolerance_bounds_the_rounding_error_with_margin(dev):
         ww = det - uu - vv
         ok = raw[..., 2] > 0  # lanes where the device's det sign agrees (all but ~degenerate)
         tol = raw[..., 3].astype(np.float64)
-        err = np.maximum.reduce([
-            np.abs(raw[..., 0] - uu), np.abs(raw[..., 1] - vv),
-            np.abs(raw[..., 2] - raw[..., 0] - raw[..., 1] - ww),
-        ])
+        err = np.maximum.reduce(
+            [
+                np.abs(raw[..., 0] - uu),
+                np.abs(raw[..., 1] - vv),
+                np.abs(raw[..., 2] - raw[..., 0] - raw[..., 1] - ww),
+            ]
+        )
         worst = max(worst, float(np.max((err / tol)[ok & (np.sign(det) > 0)])))
     print(f"largest rounding error: {worst:.3f} of the tolerance")
     assert 0.01 < worst < 0.5, f"rounding error reached {worst:.3f} of the tolerance"

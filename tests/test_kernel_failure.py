@@ -13,7 +13,6 @@ renders an ordinary job, whose image is right.
 from __future__ import annotations
 
 import pytest
-
 from farm_fixtures import assert_same_image, farm_factory, render_in_process, tiny_scene  # noqa: F401
 
 SMALL_DEVICE = {"POCL_MEMORY_LIMIT": "1", "CLFARM_SAMPLES_PER_PASS": "32", "CLFARM_WORKER_ID": "small-device"}

@@ -14,7 +14,6 @@ import json
 import httpx
 import numpy as np
 import pytest
-
 from farm_fixtures import start_farm
 
 LIMITS = {
@@ -48,8 +47,12 @@ def scene(width=32, height=32, spp=4, spheres=1, shapes=(), volume=None) -> dict
         "lights": [{"type": "environment", "radiance": [1, 1, 1]}],
     }
     if volume:
-        d["volume"] = {"bounds": {"min": [-1, -1, -1], "max": [1, 1, 1]}, "step": 0.05,
-                       "transfer": {"points": [[0, 0, 0, 0, 0], [1, 1, 1, 1, 0.5]]}, **volume}
+        d["volume"] = {
+            "bounds": {"min": [-1, -1, -1], "max": [1, 1, 1]},
+            "step": 0.05,
+            "transfer": {"points": [[0, 0, 0, 0, 0], [1, 1, 1, 1, 0.5]]},
+            **volume,
+        }
     return d
 
 
@@ -61,8 +64,7 @@ def npy(shape) -> bytes:
 
 @pytest.fixture(scope="module")
 def farm(tmp_path_factory):
-    with start_farm(tmp_path_factory.mktemp("limits"), workers=0, env=LIMITS,
-                    max_upload_bytes=MAX_UPLOAD, max_scene_bytes=MAX_SCENE) as f:
+    with start_farm(tmp_path_factory.mktemp("limits"), workers=0, env=LIMITS, max_upload_bytes=MAX_UPLOAD, max_scene_bytes=MAX_SCENE) as f:
         yield f
 
 
@@ -124,11 +126,19 @@ def test_triangles_inline_and_in_uploaded_meshes(http):
     refused(http, scene(shapes=[fan, {"type": "box"}]), 422, "14 triangles exceed the limit max_triangles=10")
     # An uploaded mesh counts with its triangles, which only the farm (having the asset) knows.
     eight = upload(http, obj(8))
-    refused(http, scene(shapes=[fan, {"type": "mesh", "asset": eight, "format": "obj"}, fan]), 422,
-            "shapes: 12 triangles exceed the limit max_triangles=10")
+    refused(
+        http,
+        scene(shapes=[fan, {"type": "mesh", "asset": eight, "format": "obj"}, fan]),
+        422,
+        "shapes: 12 triangles exceed the limit max_triangles=10",
+    )
     eleven = upload(http, obj(11))
-    refused(http, scene(shapes=[{"type": "mesh", "asset": eleven, "format": "obj"}]), 422,
-            "shapes: 11 triangles exceed the limit max_triangles=10")
+    refused(
+        http,
+        scene(shapes=[{"type": "mesh", "asset": eleven, "format": "obj"}]),
+        422,
+        "shapes: 11 triangles exceed the limit max_triangles=10",
+    )
     accepted(http, scene(shapes=[{"type": "mesh", "asset": eight, "format": "obj"}, fan]))
 
 
@@ -138,8 +148,13 @@ def test_volume_voxels(http):
     assert any(e.startswith("volume.asset: ") and "1100 voxels" in e for e in errors), errors
     # A raw grid's dims are in the scene: the contract refuses them before any upload is read.
     raw = upload(http, bytes(1100))
-    refused(http, scene(spheres=0, volume={"asset": raw, "format": "raw", "dims": [11, 10, 10], "dtype": "uint8"}), 422,
-            "volume.dims", "max_volume_voxels=1000")
+    refused(
+        http,
+        scene(spheres=0, volume={"asset": raw, "format": "raw", "dims": [11, 10, 10], "dtype": "uint8"}),
+        422,
+        "volume.dims",
+        "max_volume_voxels=1000",
+    )
     ok = upload(http, npy((10, 10, 10)))
     accepted(http, scene(spheres=0, volume={"asset": ok, "format": "npy"}))
 
@@ -160,9 +175,13 @@ def png(width: int, height: int) -> bytes:
 
 def test_texture_texels(http):
     def textured(*shas):
-        return scene(spheres=0, shapes=[
-            {"type": "rectangle", "material": {"type": "diffuse", "reflectance": {"type": "image", "asset": sha, "format": "png"}}}
-            for sha in shas])
+        return scene(
+            spheres=0,
+            shapes=[
+                {"type": "rectangle", "material": {"type": "diffuse", "reflectance": {"type": "image", "asset": sha, "format": "png"}}}
+                for sha in shas
+            ],
+        )
 
     big = upload(http, png(11, 10))
     errors = refused(http, textured(big), 422, "max_texture_texels=100")

@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from geometry_kernels import ray_records
 
 import kernels
-from geometry_kernels import ray_records
 from service.imaging.assemble import FilmAccumulator
 from service.scene import validate_scene
 from service.scene.materials import BlinnPhong, Conductor, Dielectric, Diffuse, Mirror
@@ -95,8 +95,10 @@ __kernel void packet_occluded_k(GEOMETRY_PARAMS, int mode, __global const float4
 @pytest.fixture(scope="module")
 def packet_programs(device):
     # a 2-entry stack overflows on every query that meets a node with 3+ children entered
-    return {stack: device.program(kernels.source_from_text(PACKET_KERNELS, f"#define PT_STACK {stack}\n" if stack else ""),
-                                  ("-cl-mad-enable",)) for stack in (0, 2)}
+    return {
+        stack: device.program(kernels.source_from_text(PACKET_KERNELS, f"#define PT_STACK {stack}\n" if stack else ""), ("-cl-mad-enable",))
+        for stack in (0, 2)
+    }
 
 
 def _buf(device, a):
@@ -110,8 +112,14 @@ def packet_queries(device, program, geo, o, d, tmax, mask, mode):
 
     n = len(o)
     org, dirs = ray_records(o, d, tmax)
-    args = [*geo.upload(device).kernel_args, np.int32(mode), _buf(device, org), _buf(device, dirs),
-            _buf(device, mask.astype(np.int32)), np.int32(n)]
+    args = [
+        *geo.upload(device).kernel_args,
+        np.int32(mode),
+        _buf(device, org),
+        _buf(device, dirs),
+        _buf(device, mask.astype(np.int32)),
+        np.int32(n),
+    ]
     gsize = device.global_size(-(-n // 16))
     out_c = cl.Buffer(device.ctx, cl.mem_flags.WRITE_ONLY, 16 * n)
     out_o = cl.Buffer(device.ctx, cl.mem_flags.WRITE_ONLY, 4 * n)
@@ -149,7 +157,7 @@ def test_packet_queries_match_the_core(device, packet_programs, which, mode, sta
     o = rng.uniform(-scale, scale, (n, 3)).astype(np.float32)
     d = rng.normal(size=(n, 3)).astype(np.float32)
     tmax = np.where(rng.uniform(size=n) < 0.5, 3.0e38, rng.uniform(0.1, 3.0, n)).astype(np.float32)
-    mask = rng.uniform(size=n) < 0.7   # inactive lanes in every pattern
+    mask = rng.uniform(size=n) < 0.7  # inactive lanes in every pattern
     t, prim, occ = packet_queries(device, packet_program, geo, o, d, tmax, mask, mode)
     ref_t, _, _, ref_prim = RayQueries(device, geo).closest(o, d, tmax)
     ref_occ = RayQueries(device, geo).occluded(o, d, tmax)
@@ -166,11 +174,11 @@ def test_packet_queries_match_the_core(device, packet_programs, which, mode, sta
 
 # -- whole renders --------------------------------------------------------------------------
 
+
 def render_with(sc, assets=None, **kw):
     r = SceneRenderer(sc, assets)
     if kw:
-        r.integrator = PathTracer(r.device, sc, r.device_geometry.kernel_args, r.scene_buffers.kernel_args,
-                                  r.compiled.camera, **kw)
+        r.integrator = PathTracer(r.device, sc, r.device_geometry.kernel_args, r.scene_buffers.kernel_args, r.compiled.camera, **kw)
     acc = FilmAccumulator(sc.film)
     for t in tile_grid(sc.film):
         acc.add(r.render_tile(t))
@@ -179,21 +187,32 @@ def render_with(sc, assets=None, **kw):
 
 def mixed_scene():
     """Every material, sphere and triangle emitters, a point light and an environment."""
-    return validate_scene(scene(
-        [
-            {"type": "box", "min": [-1, -1, -1], "max": [1, -0.8, 1], "material": {"type": "diffuse", "reflectance": 0.7}},
-            {"type": "sphere", "center": [-0.35, -0.4, 0.0], "radius": 0.4, "material": {"type": "dielectric", "ior": 1.5}},
-            {"type": "sphere", "center": [0.45, -0.45, 0.2], "radius": 0.35,
-             "material": {"type": "blinn_phong", "kd": [0.5, 0.2, 0.1], "ks": 0.3, "exponent": 40}},
-            {"type": "sphere", "center": [0.6, 0.3, -0.5], "radius": 0.2, "material": {"type": "conductor"}},
-            {"type": "sphere", "center": [-0.6, 0.4, -0.4], "radius": 0.15, "emission": [3, 3, 2]},
-            {"type": "rectangle", "material": {"type": "mirror"}, "transform": [{"scale": 0.4}, {"translate": [0, 0, -1.2]}]},
-            {"type": "rectangle", "emission": [6, 5, 4], "transform": [{"scale": 0.3}, {"rotate_x": 90}, {"translate": [0, 1, 0]}]},
-        ],
-        lights=[{"type": "point", "position": [1, 1, 2], "intensity": 2.0}, {"type": "environment", "radiance": 0.05}],
-        cam=camera((0, 0.2, 3), (0, -0.2, 0), fov=45), width=40, height=32, spp=8, max_depth=6, rr_depth=3,
-        tile_size=16,
-    ))
+    return validate_scene(
+        scene(
+            [
+                {"type": "box", "min": [-1, -1, -1], "max": [1, -0.8, 1], "material": {"type": "diffuse", "reflectance": 0.7}},
+                {"type": "sphere", "center": [-0.35, -0.4, 0.0], "radius": 0.4, "material": {"type": "dielectric", "ior": 1.5}},
+                {
+                    "type": "sphere",
+                    "center": [0.45, -0.45, 0.2],
+                    "radius": 0.35,
+                    "material": {"type": "blinn_phong", "kd": [0.5, 0.2, 0.1], "ks": 0.3, "exponent": 40},
+                },
+                {"type": "sphere", "center": [0.6, 0.3, -0.5], "radius": 0.2, "material": {"type": "conductor"}},
+                {"type": "sphere", "center": [-0.6, 0.4, -0.4], "radius": 0.15, "emission": [3, 3, 2]},
+                {"type": "rectangle", "material": {"type": "mirror"}, "transform": [{"scale": 0.4}, {"translate": [0, 0, -1.2]}]},
+                {"type": "rectangle", "emission": [6, 5, 4], "transform": [{"scale": 0.3}, {"rotate_x": 90}, {"translate": [0, 1, 0]}]},
+            ],
+            lights=[{"type": "point", "position": [1, 1, 2], "intensity": 2.0}, {"type": "environment", "radiance": 0.05}],
+            cam=camera((0, 0.2, 3), (0, -0.2, 0), fov=45),
+            width=40,
+            height=32,
+            spp=8,
+            max_depth=6,
+            rr_depth=3,
+            tile_size=16,
+        )
+    )
 
 
 def mesh_scene():
@@ -234,7 +253,7 @@ def test_variants_render_the_same_image(mixed_reference, variant):
 def test_large_scene_takes_the_per_lane_traversal_and_matches_packets():
     sc, assets = mesh_scene()
     r = SceneRenderer(sc, assets)
-    assert r.integrator.packet_mode == 0   # thousands of triangles
+    assert r.integrator.packet_mode == 0  # thousands of triangles
     assert_same_image(render_with(sc, assets), render_with(sc, assets, packet_mode=True))
 
 
@@ -242,15 +261,26 @@ def test_many_lights_and_materials_take_the_gather_paths():
     """40 emitting quads, each with its own material: past the lane tables' 32 columns, so the
     kernel reads lights, the alias table and materials with gathers (the code that
     "no lane tables" above checks against the tables on a small scene)."""
-    shapes = [{"type": "rectangle", "material": {"type": "diffuse", "reflectance": 0.8},
-               "transform": [{"scale": 3}, {"rotate_x": -90}, {"translate": [0, -1, 0]}]}]
+    shapes = [
+        {
+            "type": "rectangle",
+            "material": {"type": "diffuse", "reflectance": 0.8},
+            "transform": [{"scale": 3}, {"rotate_x": -90}, {"translate": [0, -1, 0]}],
+        }
+    ]
     for i in range(40):
         x, z = (i % 8) * 0.25 - 0.9, (i // 8) * 0.25 - 0.6
-        shapes.append({"type": "rectangle", "emission": [1 + i % 3, 1.5, 2 - i % 2],
-                       "material": {"type": "diffuse", "reflectance": 0.1 + 0.02 * i},
-                       "transform": [{"scale": 0.08}, {"rotate_x": 90}, {"translate": [x, 0.5, z]}]})
-    sc = validate_scene(scene(shapes, cam=camera((0, 1.5, 2.5), (0, -0.5, 0), fov=50), width=32, height=24, spp=16,
-                              max_depth=4, tile_size=16))
+        shapes.append(
+            {
+                "type": "rectangle",
+                "emission": [1 + i % 3, 1.5, 2 - i % 2],
+                "material": {"type": "diffuse", "reflectance": 0.1 + 0.02 * i},
+                "transform": [{"scale": 0.08}, {"rotate_x": 90}, {"translate": [x, 0.5, z]}],
+            }
+        )
+    sc = validate_scene(
+        scene(shapes, cam=camera((0, 1.5, 2.5), (0, -0.5, 0), fov=50), width=32, height=24, spp=16, max_depth=4, tile_size=16)
+    )
     cs = compile_scene(sc)
     assert cs.n_lights == 80 and len(cs.materials) > 32
     img = render_with(sc)
@@ -309,14 +339,18 @@ __kernel void lanes_k(__global const float4* mat, float4 wo, float eta, __global
 """
 
 
-@pytest.mark.parametrize("material,theta,eta", [
-    (Diffuse(reflectance=(0.8, 0.5, 0.2)), 30.0, 1.0),
-    (BlinnPhong(kd=0.3, ks=0.6, exponent=30.0), 50.0, 1.0),
-    (Mirror(reflectance=0.9), 20.0, 1.0),
-    (Conductor(), 60.0, 1.0),
-    (Dielectric(ior=1.5), 40.0, 1.5),
-    (Dielectric(ior=1.5), 70.0, 1 / 1.5),
-], ids=["diffuse", "blinn", "mirror", "conductor", "glass_in", "glass_out"])
+@pytest.mark.parametrize(
+    "material,theta,eta",
+    [
+        (Diffuse(reflectance=(0.8, 0.5, 0.2)), 30.0, 1.0),
+        (BlinnPhong(kd=0.3, ks=0.6, exponent=30.0), 50.0, 1.0),
+        (Mirror(reflectance=0.9), 20.0, 1.0),
+        (Conductor(), 60.0, 1.0),
+        (Dielectric(ior=1.5), 40.0, 1.5),
+        (Dielectric(ior=1.5), 70.0, 1 / 1.5),
+    ],
+    ids=["diffuse", "blinn", "mirror", "conductor", "glass_in", "glass_out"],
+)
 def test_sixteen_lanes_compute_what_one_lane_does(device, material, theta, eta):
     import pyopencl as cl
 
@@ -330,8 +364,17 @@ def test_sixteen_lanes_compute_what_one_lane_does(device, material, theta, eta):
     for lanes in (1, 16):
         prog = device.program(kernels.source_from_text(LANE_KERNEL, f"#define LANES {lanes}\n"))
         out = cl.Buffer(device.ctx, cl.mem_flags.WRITE_ONLY, 16 * 5 * n)
-        cl.Kernel(prog, "lanes_k")(device.queue, (device.global_size(-(-n // lanes)),), (device.local_size,), mat, wo,
-                                   np.float32(eta), _buf(device, u), out, np.int32(n))
+        cl.Kernel(prog, "lanes_k")(
+            device.queue,
+            (device.global_size(-(-n // lanes)),),
+            (device.local_size,),
+            mat,
+            wo,
+            np.float32(eta),
+            _buf(device, u),
+            out,
+            np.int32(n),
+        )
         res = np.empty((n, 20), np.float32)
         cl.enqueue_copy(device.queue, res, out)
         outs.append(res)

@@ -24,11 +24,14 @@ from worker.render import SceneRenderer, render_frame
 
 
 def sphere_around_point_light(rho=0.5, intensity=1.0, photons=100_000, **integ):
-    return validate_scene(scene(
-        [{"type": "sphere", "radius": 1.0, "flip_normals": True, "material": {"type": "diffuse", "reflectance": rho}}],
-        lights=[{"type": "point", "position": [0, 0, 0], "intensity": intensity}],
-        cam=camera((0, 0, 0), (0, 0, -1), fov=90.0),
-    ) | {"integrator": {"type": "photon", "photons": photons, "max_depth": 64, "rr_depth": 2, **integ}})
+    return validate_scene(
+        scene(
+            [{"type": "sphere", "radius": 1.0, "flip_normals": True, "material": {"type": "diffuse", "reflectance": rho}}],
+            lights=[{"type": "point", "position": [0, 0, 0], "intensity": intensity}],
+            cam=camera((0, 0, 0), (0, 0, -1), fov=90.0),
+        )
+        | {"integrator": {"type": "photon", "photons": photons, "max_depth": 64, "rr_depth": 2, **integ}}
+    )
 
 
 def test_photon_power_is_conserved():
@@ -47,13 +50,21 @@ def test_photon_power_is_conserved():
 def test_radiance_estimate_of_a_plane_under_a_point_light():
     rho, intensity, h, W = 0.8, 2.0, 1.0, 24
     d = scene(
-        [{"type": "rectangle", "material": {"type": "diffuse", "reflectance": rho},
-          "transform": [{"scale": 2.0}, {"rotate_x": -90}]}],
+        [{"type": "rectangle", "material": {"type": "diffuse", "reflectance": rho}, "transform": [{"scale": 2.0}, {"rotate_x": -90}]}],
         lights=[{"type": "point", "position": [0.0, h, 0.0], "intensity": intensity}],
-        cam=camera((0.0, 3.0, 0.0), (0.0, 0.0, 0.0), fov=30.0, up=(0.0, 0.0, -1.0)), width=W, height=W,
+        cam=camera((0.0, 3.0, 0.0), (0.0, 0.0, 0.0), fov=30.0, up=(0.0, 0.0, -1.0)),
+        width=W,
+        height=W,
     )
-    d["integrator"] = {"type": "photon", "spp": 16, "photons": 400_000, "nearest": 64, "max_depth": 1,
-                       "direct_lighting": "photons", "radius": 0.1}
+    d["integrator"] = {
+        "type": "photon",
+        "spp": 16,
+        "photons": 400_000,
+        "nearest": 64,
+        "max_depth": 1,
+        "direct_lighting": "photons",
+        "radius": 0.1,
+    }
     sc = validate_scene(d)
     img, _ = render_frame(sc)
     right, up, back = sc.camera.basis()
@@ -104,8 +115,10 @@ def test_photon_image_converges_to_the_path_traced_image(cornell_path_traced):
 
 def test_progressive_passes_converge(cornell_path_traced):
     ref = cornell_path_traced
-    errors = [block_error(render_cornell({"type": "photon", "spp": 4, "photons": 12_500, "photon_tasks": 2,
-                                          "passes": p, "radius": 0.08}), ref) for p in (1, 4, 16)]
+    errors = [
+        block_error(render_cornell({"type": "photon", "spp": 4, "photons": 12_500, "photon_tasks": 2, "passes": p, "radius": 0.08}), ref)
+        for p in (1, 4, 16)
+    ]
     # Measured: 0.029 / 0.018 / 0.0097.
     assert errors[0] > errors[1] > errors[2], errors
     assert errors[2] < 0.6 * errors[0], errors

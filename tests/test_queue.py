@@ -6,8 +6,8 @@ import threading
 import time
 
 import pytest
-
 from farm_fixtures import redis_server  # noqa: F401
+
 from service.protocol.queue import Queue, connect
 
 FIELDS = {"name": "t", "scene_sha256": "x", "width": 32, "height": 32, "spp": 1, "tile_size": 16}

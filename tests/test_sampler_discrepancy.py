@@ -35,8 +35,17 @@ def points(device):
 
     def run(n, seed=1, pixel=12345, kind=0, dim=0):
         out = cla.empty(device.queue, n, cl.cltypes.float2)
-        kernel(device.queue, (device.global_size(n),), (device.local_size,), np.uint32(seed), np.uint32(pixel),
-               np.uint32(kind), np.uint32(dim), np.int32(n), out.data)
+        kernel(
+            device.queue,
+            (device.global_size(n),),
+            (device.local_size,),
+            np.uint32(seed),
+            np.uint32(pixel),
+            np.uint32(kind),
+            np.uint32(dim),
+            np.int32(n),
+            out.data,
+        )
         a = out.get()
         return np.stack([a["x"], a["y"]], -1).astype(np.float64)
 
@@ -59,7 +68,7 @@ def star_discrepancy(p: np.ndarray) -> float:
     grid = np.zeros((len(xs), len(ys)), np.int64)
     np.add.at(grid, (ix, iy), 1)
     closed = grid.cumsum(0).cumsum(1)  # points with x <= xs[i] and y <= ys[j]
-    open_ = np.zeros_like(closed)       # points with x < xs[i] and y < ys[j]
+    open_ = np.zeros_like(closed)  # points with x < xs[i] and y < ys[j]
     open_[1:, 1:] = closed[:-1, :-1]
     vol = xs[:, None] * ys[None, :]
     return float(max(np.max(closed / n - vol), np.max(vol - open_ / n)))

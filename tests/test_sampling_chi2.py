@@ -76,8 +76,16 @@ def run_samples(device, program, which, param, n=N, seed=7):
     import pyopencl.array as cla
 
     out = cla.empty(device.queue, n, dtype=cl.cltypes.float4)
-    program.sample_warp(device.queue, (device.global_size(n),), (device.local_size,),
-                        np.int32(which), np.float32(param), np.uint32(seed), np.int32(n), out.data)
+    program.sample_warp(
+        device.queue,
+        (device.global_size(n),),
+        (device.local_size,),
+        np.int32(which),
+        np.float32(param),
+        np.uint32(seed),
+        np.int32(n),
+        out.data,
+    )
     a = out.get()
     return np.stack([a["x"], a["y"], a["z"]], axis=-1).astype(np.float64)
 
@@ -91,8 +99,16 @@ def run_pdf(device, program, which, param, points):
     flat = pts.reshape(-1, 4)
     buf = cla.to_device(device.queue, flat.view(cl.cltypes.float4).ravel())
     pdf = cla.empty(device.queue, len(flat), np.float32)
-    program.pdf_warp(device.queue, (device.global_size(len(flat)),), (device.local_size,),
-                     np.int32(which), np.float32(param), np.int32(len(flat)), buf.data, pdf.data)
+    program.pdf_warp(
+        device.queue,
+        (device.global_size(len(flat)),),
+        (device.local_size,),
+        np.int32(which),
+        np.float32(param),
+        np.int32(len(flat)),
+        buf.data,
+        pdf.data,
+    )
     return pdf.get().reshape(points.shape[:-1]).astype(np.float64)
 
 

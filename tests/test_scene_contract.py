@@ -37,15 +37,21 @@ def test_examples_validate():
 @pytest.mark.parametrize(
     "patch,expected",
     [
-        (lambda d: d["shapes"].append({"type": "sphere", "material": {"type": "dielectric", "ior": 0.9}}),
-         "shapes[1].material.ior: must be > 1"),
+        (
+            lambda d: d["shapes"].append({"type": "sphere", "material": {"type": "dielectric", "ior": 0.9}}),
+            "shapes[1].material.ior: must be > 1",
+        ),
         (lambda d: d["film"].update(width=0), "film.width: must be >= 1"),
         (lambda d: d["camera"].update(fov=float("nan")), "camera.fov: must be a finite number"),
         (lambda d: d["camera"].update(eye=[0, float("inf"), 0]), "camera.eye[1]: must be a finite number"),
-        (lambda d: d["shapes"].append({"type": "mesh", "vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0]], "indices": [[0, 1, 7]]}),
-         "shapes[1].indices[0][2]: 7 is out of range"),
-        (lambda d: d["shapes"].append({"type": "mesh", "vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0]], "indices": []}),
-         "shapes[1].indices: a mesh needs at least one triangle"),
+        (
+            lambda d: d["shapes"].append({"type": "mesh", "vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0]], "indices": [[0, 1, 7]]}),
+            "shapes[1].indices[0][2]: 7 is out of range",
+        ),
+        (
+            lambda d: d["shapes"].append({"type": "mesh", "vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0]], "indices": []}),
+            "shapes[1].indices: a mesh needs at least one triangle",
+        ),
         (lambda d: d["shapes"].append({"type": "sphere", "material": "chrome"}), "shapes[1].material: unknown material 'chrome'"),
         (lambda d: d["shapes"].append({"type": "torus"}), "shapes[1]: must be one of"),
         (lambda d: d["shapes"][0].update(radius=-1), "shapes[0].radius: must be > 0"),
@@ -54,12 +60,18 @@ def test_examples_validate():
         (lambda d: d["shapes"][0].update(transform=[{"scale": [1, 2, 1]}]), "shapes[0].transform: a sphere accepts only uniform scale"),
         (lambda d: d["shapes"][0].update(transform=[{"scale": 0}]), "shapes[0].transform[0].scale: scale factors must be non-zero"),
         (lambda d: d["shapes"][0].update(transform=[{"spin": 3}]), "shapes[0].transform[0]: a transform step has exactly one of"),
-        (lambda d: d["shapes"][0].update(material={"type": "diffuse", "reflectance": 1.5}), "shapes[0].material.reflectance[0]: must be <= 1"),
+        (
+            lambda d: d["shapes"][0].update(material={"type": "diffuse", "reflectance": 1.5}),
+            "shapes[0].material.reflectance[0]: must be <= 1",
+        ),
         (lambda d: d["film"].update(filter={"type": "lanczos"}), "film.filter: must be one of"),
         (lambda d: d["film"].update(crop={"x0": 0, "y0": 0, "x1": 99, "y1": 4}), "film.crop: must lie inside the film"),
         (lambda d: d["integrator"].update(max_depth=0), "integrator.max_depth: must be >= 1"),
-        (lambda d: d["lights"].append({"type": "environment", "radiance": 1}) or d["lights"].append({"type": "environment", "radiance": 2}),
-         "lights: at most one environment light"),
+        (
+            lambda d: d["lights"].append({"type": "environment", "radiance": 1})
+            or d["lights"].append({"type": "environment", "radiance": 2}),
+            "lights: at most one environment light",
+        ),
         (lambda d: d.pop("camera"), "camera: is required"),
     ],
 )

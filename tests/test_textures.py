@@ -76,7 +76,7 @@ def run(dev, kernel: str, lanes: int, n: int, inputs: list[np.ndarray], out: np.
 def reference_lookup(images, scales, nearest, tex, uv):
     """float64: repeat, then nearest texel or the bilinear blend of the 4 texel centres around."""
     out = np.zeros((len(tex), 3))
-    for i, (k, (u, v)) in enumerate(zip(tex, uv)):
+    for i, (k, (u, v)) in enumerate(zip(tex, uv, strict=False)):
         img = images[k]
         h, w = img.shape[:2]
         s, t = u * scales[k][0], v * scales[k][1]
@@ -144,8 +144,7 @@ def test_mip_levels_are_box_averages():
     assert [lv.shape[:2] for lv in levels] == [(8, 16), (4, 8), (2, 4), (1, 2), (1, 1)]
     for lv in range(1, len(levels)):
         f = 2**lv
-        np.testing.assert_allclose(levels[lv], img.reshape(8 // f if f <= 8 else 1, -1, 16 // f, f, 3).mean(axis=(1, 3)),
-                                   rtol=1e-5)
+        np.testing.assert_allclose(levels[lv], img.reshape(8 // f if f <= 8 else 1, -1, 16 // f, f, 3).mean(axis=(1, 3)), rtol=1e-5)
     odd = mip_levels(rng.random((5, 3, 3)).astype(np.float32))
     assert [lv.shape[:2] for lv in odd] == [(5, 3), (3, 2), (2, 1), (1, 1)]
     # every level keeps the mean of an even image; the last is its mean
@@ -207,8 +206,17 @@ ENV = [{"type": "environment", "radiance": [1, 1, 1]}]
 
 def quad_scene(reflectance, shape=None, spp=32, **kw):
     shape = shape or {"type": "rectangle"}
-    return scene([{**shape, "material": {"type": "diffuse", "reflectance": reflectance}}], lights=ENV,
-                 width=SIZE, height=SIZE, tile_size=16, spp=spp, max_depth=3, cam=CAM, **kw)
+    return scene(
+        [{**shape, "material": {"type": "diffuse", "reflectance": reflectance}}],
+        lights=ENV,
+        width=SIZE,
+        height=SIZE,
+        tile_size=16,
+        spp=spp,
+        max_depth=3,
+        cam=CAM,
+        **kw,
+    )
 
 
 def render(d, assets=None):
@@ -269,11 +277,11 @@ def test_png_texture_is_decoded_from_srgb_and_row_0_is_the_top(png_texture):
     img = render(quad_scene(tex), AssetSource(base_dir=path.parent))
     want = np.repeat(np.repeat(srgb_decode(texels8.astype(np.float64)), SIZE // 4, 0), SIZE // 4, 1)
     edge = np.zeros(SIZE, bool)
-    edge[SIZE // 4 - 1::SIZE // 4] = edge[SIZE // 4::SIZE // 4] = True
+    edge[SIZE // 4 - 1 :: SIZE // 4] = edge[SIZE // 4 :: SIZE // 4] = True
     inner = ~edge[:, None] & ~edge[None, :]
     err = np.abs(img - want)[inner]
     assert err.mean() < 0.01 and err.max() < 0.06, err.max()
-    assert img[:SIZE // 4, :, 0].mean() > 5 * img[:SIZE // 4, :, 1].mean(), "the top rows are the image's red top row"
+    assert img[: SIZE // 4, :, 0].mean() > 5 * img[: SIZE // 4, :, 1].mean(), "the top rows are the image's red top row"
     # linear instead of sRGB decoding is a different image
     lin = render(quad_scene({**tex, "colorspace": "linear"}), AssetSource(base_dir=path.parent))
     want_lin = np.repeat(np.repeat(texels8 / 255.0, SIZE // 4, 0), SIZE // 4, 1)
@@ -321,8 +329,16 @@ def test_photon_direct_light_sees_the_texture():
     the gather point) is the path tracer's: ρ(u, v) I cosθ / (π d²)."""
     checker = {"type": "checkerboard", "color0": (0.9, 0.9, 0.9), "color1": (0.1, 0.5, 0.2), "checks": [2, 2]}
     light = [{"type": "point", "position": [0, 0, 1.5], "intensity": [3, 3, 3]}]
-    base = scene([{"type": "rectangle", "material": {"type": "diffuse", "reflectance": checker}}], lights=light,
-                 width=SIZE, height=SIZE, tile_size=16, spp=16, max_depth=2, cam=CAM)
+    base = scene(
+        [{"type": "rectangle", "material": {"type": "diffuse", "reflectance": checker}}],
+        lights=light,
+        width=SIZE,
+        height=SIZE,
+        tile_size=16,
+        spp=16,
+        max_depth=2,
+        cam=CAM,
+    )
     path = render(base)
     photon = dict(base)
     photon["integrator"] = {"type": "photon", "spp": 16, "max_depth": 2, "photons": 20000, "photon_tasks": 1}
@@ -339,14 +355,17 @@ def test_photon_direct_light_sees_the_texture():
         assert np.abs(img - want)[inner].max() < 0.01 * want.max()
 
 
-@pytest.mark.parametrize("bad, where", [
-    ({"type": "image"}, "materials.m.reflectance: give exactly one of file or asset"),
-    ({"type": "image", "file": "a.bmp"}, "materials.m.reflectance.file: must end in .png"),
-    ({"type": "image", "asset": "0" * 64}, "materials.m.reflectance.format: is required with asset"),
-    ({"type": "checkerboard", "checks": [0, 2]}, "materials.m.reflectance.checks[0]: must be >= 1"),
-    ({"type": "image", "file": "a.png", "scale": [0, 1]}, "materials.m.reflectance.scale[0]"),
-    ({"type": "marble"}, "materials.m.reflectance: must be one of 'image', 'checkerboard'"),
-])
+@pytest.mark.parametrize(
+    "bad, where",
+    [
+        ({"type": "image"}, "materials.m.reflectance: give exactly one of file or asset"),
+        ({"type": "image", "file": "a.bmp"}, "materials.m.reflectance.file: must end in .png"),
+        ({"type": "image", "asset": "0" * 64}, "materials.m.reflectance.format: is required with asset"),
+        ({"type": "checkerboard", "checks": [0, 2]}, "materials.m.reflectance.checks[0]: must be >= 1"),
+        ({"type": "image", "file": "a.png", "scale": [0, 1]}, "materials.m.reflectance.scale[0]"),
+        ({"type": "marble"}, "materials.m.reflectance: must be one of 'image', 'checkerboard'"),
+    ],
+)
 def test_texture_errors_name_the_field(bad, where):
     d = quad_scene(0.5)
     d["materials"] = {"m": {"type": "diffuse", "reflectance": bad}}

@@ -21,13 +21,23 @@ def make_scene(tile_size, filter=None, crop=None):
         [
             {"type": "box", "min": [-1, -1, -1], "max": [1, -0.8, 1], "material": {"type": "diffuse", "reflectance": 0.7}},
             {"type": "sphere", "center": [-0.35, -0.4, 0.0], "radius": 0.4, "material": {"type": "dielectric", "ior": 1.5}},
-            {"type": "sphere", "center": [0.45, -0.45, 0.2], "radius": 0.35,
-             "material": {"type": "blinn_phong", "kd": [0.5, 0.2, 0.1], "ks": 0.3, "exponent": 40}},
+            {
+                "type": "sphere",
+                "center": [0.45, -0.45, 0.2],
+                "radius": 0.35,
+                "material": {"type": "blinn_phong", "kd": [0.5, 0.2, 0.1], "ks": 0.3, "exponent": 40},
+            },
             {"type": "rectangle", "emission": [6, 5, 4], "transform": [{"scale": 0.3}, {"rotate_x": 90}, {"translate": [0, 1, 0]}]},
         ],
         lights=[{"type": "point", "position": [1, 1, 2], "intensity": 2.0}, {"type": "environment", "radiance": 0.05}],
-        cam=camera((0, 0.2, 3), (0, -0.2, 0), fov=45), width=40, height=36, spp=12, max_depth=6, rr_depth=3,
-        tile_size=tile_size, filter=filter or {"type": "gaussian", "sigma": 0.5, "radius": 1.5},
+        cam=camera((0, 0.2, 3), (0, -0.2, 0), fov=45),
+        width=40,
+        height=36,
+        spp=12,
+        max_depth=6,
+        rr_depth=3,
+        tile_size=tile_size,
+        filter=filter or {"type": "gaussian", "sigma": 0.5, "radius": 1.5},
     )
     if crop:
         d["film"]["crop"] = crop
@@ -38,11 +48,18 @@ def max_rel_diff(a, b):
     return float(np.max(np.abs(a - b) / np.maximum(np.maximum(np.abs(a), np.abs(b)), 1e-3)))
 
 
-@pytest.mark.parametrize("filt", [{"type": "gaussian", "sigma": 0.5, "radius": 1.5}, {"type": "mitchell", "radius": 2.0},
-                                  {"type": "box", "radius": 0.5}, {"type": "tent", "radius": 1.0}])
+@pytest.mark.parametrize(
+    "filt",
+    [
+        {"type": "gaussian", "sigma": 0.5, "radius": 1.5},
+        {"type": "mitchell", "radius": 2.0},
+        {"type": "box", "radius": 0.5},
+        {"type": "tent", "radius": 1.0},
+    ],
+)
 def test_tiled_equals_untiled(filt):
-    whole, _ = render_frame(make_scene(64, filt))       # one tile covers the 40x36 film
-    tiled, _ = render_frame(make_scene(8, filt))        # 5x5 tiles, overlapping margins
+    whole, _ = render_frame(make_scene(64, filt))  # one tile covers the 40x36 film
+    tiled, _ = render_frame(make_scene(8, filt))  # 5x5 tiles, overlapping margins
     assert len(tile_grid(make_scene(8, filt).film)) == 25
     assert max_rel_diff(whole.rgba, tiled.rgba) < 1e-4
     np.testing.assert_allclose(whole.depth, tiled.depth, rtol=1e-5)

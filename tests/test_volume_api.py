@@ -9,7 +9,6 @@ import io
 import httpx
 import numpy as np
 import pytest
-
 from farm_fixtures import api_farm, tiny_scene  # noqa: F401
 
 
@@ -39,19 +38,20 @@ def errors(http, scene) -> list[str]:
 
 
 def test_a_volume_file_path_and_an_unknown_asset_are_refused(http):
-    assert any(e.startswith("volume.file: a farm scene names volume grids by asset sha256")
-               for e in errors(http, volume_scene(file="grid.npy")))
-    assert any(e.startswith("volume.asset: unknown asset " + "cd" * 32)
-               for e in errors(http, volume_scene(asset="cd" * 32, format="npy")))
+    assert any(
+        e.startswith("volume.file: a farm scene names volume grids by asset sha256") for e in errors(http, volume_scene(file="grid.npy"))
+    )
+    assert any(e.startswith("volume.asset: unknown asset " + "cd" * 32) for e in errors(http, volume_scene(asset="cd" * 32, format="npy")))
 
 
 def test_grids_that_do_not_parse_or_fit_are_refused(http):
     flat = http.post("/v1/assets", content=npy(np.zeros((4, 4), np.float32))).json()["sha256"]
-    assert any(e.startswith("volume.asset: the .npy array has shape (4, 4)")
-               for e in errors(http, volume_scene(asset=flat, format="npy")))
+    assert any(e.startswith("volume.asset: the .npy array has shape (4, 4)") for e in errors(http, volume_scene(asset=flat, format="npy")))
     raw = http.post("/v1/assets", content=bytes(100)).json()["sha256"]
-    assert any(e.startswith("volume.asset: the raw file has 100 bytes")
-               for e in errors(http, volume_scene(asset=raw, format="raw", dims=[4, 4, 4], dtype="uint16")))
+    assert any(
+        e.startswith("volume.asset: the raw file has 100 bytes")
+        for e in errors(http, volume_scene(asset=raw, format="raw", dims=[4, 4, 4], dtype="uint16"))
+    )
 
 
 def test_a_good_grid_asset_is_accepted(http):

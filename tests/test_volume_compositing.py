@@ -35,7 +35,7 @@ def _grid_points(rng, k, lo=0.0, hi=1.0):
     rgb = rng.uniform(0.0, 1.0, (k, 3))
     a = rng.uniform(0.0, 0.6, k)
     a[0] = 0.0
-    return [[float(x), *map(float, c), float(y)] for x, c, y in zip(d, rgb, a)]
+    return [[float(x), *map(float, c), float(y)] for x, c, y in zip(d, rgb, a, strict=False)]
 
 
 @pytest.mark.parametrize("step", [0.7, 0.1, 0.023, 0.004])
@@ -43,10 +43,16 @@ def test_constant_slab_matches_beer_lambert(device, tmp_path, step):
     a, ref, thickness, rgb, env = 0.3, 0.2, 0.5, (0.9, 0.5, 0.2), 0.25
     kappa = -math.log(1.0 - a) / ref
     d = volume_scene(
-        width=16, height=12, spp=2, jitter=True, step=step, reference_step=ref,
+        width=16,
+        height=12,
+        spp=2,
+        jitter=True,
+        step=step,
+        reference_step=ref,
         bounds={"min": [-6, -6, -thickness / 2], "max": [6, 6, thickness / 2]},
         transfer={"points": [[0.0, *rgb, a], [2.0, *rgb, a]]},
-        early_termination=1.0, lights=[{"type": "environment", "radiance": env}],
+        early_termination=1.0,
+        lights=[{"type": "environment", "radiance": env}],
         cam={"eye": [0.2, -0.1, 3.0], "target": [0, 0, 0], "up": [0, 1, 0], "fov": 50.0},
     )
     out = device_samples(d, np.ones((3, 4, 5), np.float32), tmp_path)
@@ -63,14 +69,19 @@ def test_constant_slab_matches_beer_lambert(device, tmp_path, step):
 
 CASES = {
     "plain": {},
-    "transformed": {"transform": [{"scale": [1.2, 0.7, 0.9]}, {"rotate_y": 35}, {"rotate_x": -20},
-                                  {"translate": [0.1, -0.05, 0.2]}]},
+    "transformed": {"transform": [{"scale": [1.2, 0.7, 0.9]}, {"rotate_y": 35}, {"rotate_x": -20}, {"translate": [0.1, -0.05, 0.2]}]},
     "shaded-headlight": {"shading": {"kd": 0.7, "ks": 0.4, "exponent": 12, "ambient": 0.2}},
-    "shaded-point-lights": {"shading": {"kd": 0.6, "ks": 0.3, "exponent": 30, "ambient": 0.1},
-                            "_lights": [{"type": "point", "position": [2, 2, 2], "intensity": [3, 2, 1]},
-                                        {"type": "point", "position": [-2, 0.5, 1], "intensity": 1.5}]},
-    "colormap": {"transfer": {"colormap": "viridis", "opacity": [[0.0, 0.0], [0.5, 0.4], [1.0, 0.2]],
-                              "range": [0.0, 1.0]}, "density_scale": 1.3},
+    "shaded-point-lights": {
+        "shading": {"kd": 0.6, "ks": 0.3, "exponent": 30, "ambient": 0.1},
+        "_lights": [
+            {"type": "point", "position": [2, 2, 2], "intensity": [3, 2, 1]},
+            {"type": "point", "position": [-2, 0.5, 1], "intensity": 1.5},
+        ],
+    },
+    "colormap": {
+        "transfer": {"colormap": "viridis", "opacity": [[0.0, 0.0], [0.5, 0.4], [1.0, 0.2]], "range": [0.0, 1.0]},
+        "density_scale": 1.3,
+    },
 }
 
 
@@ -80,8 +91,7 @@ def test_front_to_back_equals_back_to_front(device, tmp_path, case):
     grid = rng.uniform(0.0, 1.0, (7, 9, 11)).astype(np.float32)
     extra = dict(CASES[case])
     lights = extra.pop("_lights", [{"type": "environment", "radiance": [0.1, 0.2, 0.3]}])
-    kw = {"transfer": {"points": _grid_points(rng, 5)}, "step": 0.043, "reference_step": 0.3,
-          "early_termination": 1.0, **extra}
+    kw = {"transfer": {"points": _grid_points(rng, 5)}, "step": 0.043, "reference_step": 0.3, "early_termination": 1.0, **extra}
     d = volume_scene(width=20, height=16, lights=lights, **kw)
     out = device_samples(d, grid, tmp_path)
     scene = out["scene"]
@@ -108,8 +118,16 @@ def test_early_termination_changes_pixels_by_less_than_its_threshold(device, tmp
     for p in points[1:]:
         p[4] = 0.5 + 0.5 * p[4]  # dense: most rays reach the threshold
     env = 0.8
-    kw = dict(transfer={"points": points}, step=0.02, reference_step=0.2,
-              lights=[{"type": "environment", "radiance": env}], width=20, height=16, spp=2, jitter=True)
+    kw = dict(
+        transfer={"points": points},
+        step=0.02,
+        reference_step=0.2,
+        lights=[{"type": "environment", "radiance": env}],
+        width=20,
+        height=16,
+        spp=2,
+        jitter=True,
+    )
     full = device_samples(volume_scene(early_termination=1.0, **kw), grid, tmp_path)["radiance"]
     cut = device_samples(volume_scene(early_termination=threshold, **kw), grid, tmp_path)["radiance"]
     max_radiance = max(env, max(max(p[1:4]) for p in points))
@@ -128,12 +146,14 @@ def test_opaque_box_ends_the_march_at_its_depth(device, tmp_path):
     grid = rng.uniform(0.0, 1.0, (8, 8, 8)).astype(np.float32)
     rho, I, light_pos = 0.6, 6.0, np.array([1.5, 2.5, 3.0])
     box_lo, box_hi = np.array([-0.4, -0.9, -0.3]), np.array([1.4, 0.2, 0.5])
-    env = 0.05
     d = volume_scene(
-        width=24, height=20, transfer={"points": _grid_points(rng, 5)}, step=0.037, reference_step=0.5,
+        width=24,
+        height=20,
+        transfer={"points": _grid_points(rng, 5)},
+        step=0.037,
+        reference_step=0.5,
         early_termination=1.0,
-        shapes=[{"type": "box", "min": box_lo.tolist(), "max": box_hi.tolist(),
-                 "material": {"type": "diffuse", "reflectance": rho}}],
+        shapes=[{"type": "box", "min": box_lo.tolist(), "max": box_hi.tolist(), "material": {"type": "diffuse", "reflectance": rho}}],
         lights=[{"type": "point", "position": light_pos.tolist(), "intensity": I}],
     )
     out = device_samples(d, grid, tmp_path)
@@ -182,8 +202,9 @@ def test_opaque_box_ends_the_march_at_its_depth(device, tmp_path):
     fwd = np.asarray(scene.camera.target) - np.asarray(scene.camera.eye)
     fwd /= np.linalg.norm(fwd)
     depth = t_in * (dirs @ fwd)
-    alpha_front = np.array([[march.ray(o[y, x], dirs[y, x], t_end=t_in[y, x])[1] if hit[y, x] else 1.0
-                             for x in range(24)] for y in range(20)])
+    alpha_front = np.array(
+        [[march.ray(o[y, x], dirs[y, x], t_end=t_in[y, x])[1] if hit[y, x] else 1.0 for x in range(24)] for y in range(20)]
+    )
     thin = hit & (alpha_front < 0.45)
     assert thin.sum() > 5
     np.testing.assert_allclose(out["aov0"][0][..., 0][thin], depth[thin], rtol=1e-4)
@@ -198,10 +219,17 @@ def test_empty_space_skipping_changes_nothing(device, tmp_path):
         c = rng.uniform(4, n - 4, 3)
         r2 = (x - c[0]) ** 2 + (y - c[1]) ** 2 + (z - c[2]) ** 2
         grid += np.exp(-r2 / rng.uniform(2, 12)).astype(np.float32)
-    kw = dict(transfer={"points": [[0, 0, 0, 0, 0], [0.0625, 0, 0, 0, 0], [0.5, 1, 0.5, 0.2, 0.6], [1.0, 0.2, 0.6, 1, 0.9]]},
-              step=0.013, reference_step=0.1, width=24, height=20, spp=2, jitter=True,
-              shading={"kd": 0.6, "ks": 0.3, "exponent": 16, "ambient": 0.2},
-              transform=[{"rotate_y": 25}, {"rotate_x": 15}])
+    kw = dict(
+        transfer={"points": [[0, 0, 0, 0, 0], [0.0625, 0, 0, 0, 0], [0.5, 1, 0.5, 0.2, 0.6], [1.0, 0.2, 0.6, 1, 0.9]]},
+        step=0.013,
+        reference_step=0.1,
+        width=24,
+        height=20,
+        spp=2,
+        jitter=True,
+        shading={"kd": 0.6, "ks": 0.3, "exponent": 16, "ambient": 0.2},
+        transform=[{"rotate_y": 25}, {"rotate_x": 15}],
+    )
     on = device_samples(volume_scene(**kw), grid, tmp_path)
     off = device_samples(volume_scene(**kw), grid, tmp_path, skip_empty=False)
     assert (on["radiance"][..., 3] > 0.05).mean() > 0.05, "the blobs should be seen"
@@ -218,6 +246,6 @@ def test_block_density_ranges_cover_the_trilinear_footprints():
     assert lo.shape == (3, 2, 4)
     p = rng.uniform(-0.5, 1.0, (20000, 3)) * np.array([13, 6, 9])  # x, y, z voxel-centre coordinates
     pc = np.clip(p, 0, np.array([12, 5, 8]))
-    b = (np.floor(pc).astype(int) // BLOCK)
+    b = np.floor(pc).astype(int) // BLOCK
     v = map_coordinates(grid, [pc[:, 2], pc[:, 1], pc[:, 0]], order=1, mode="nearest")
     assert (v >= lo[b[:, 2], b[:, 1], b[:, 0]] - 1e-6).all() and (v <= hi[b[:, 2], b[:, 1], b[:, 0]] + 1e-6).all()

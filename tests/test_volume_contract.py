@@ -48,22 +48,34 @@ V = "volume."
 @pytest.mark.parametrize(
     "patch,expected",
     [
-        (lambda v: v["transfer"]["points"].__setitem__(2, [0.4, 1, 1, 1, 0.5]),
-         V + "transfer.points[2]: density must increase (0.4 after 0.5)"),
+        (
+            lambda v: v["transfer"]["points"].__setitem__(2, [0.4, 1, 1, 1, 0.5]),
+            V + "transfer.points[2]: density must increase (0.4 after 0.5)",
+        ),
         (lambda v: v["transfer"]["points"].__setitem__(1, [0.5, -1, 1, 1, 0.5]), V + "transfer.points[1]: r, g, b must be >= 0"),
         (lambda v: v["transfer"]["points"].__setitem__(1, [0.5, 1, 1, 1, 1.5]), V + "transfer.points[1]: opacity a must be in [0, 1]"),
-        (lambda v: v["transfer"]["points"].__setitem__(1, [0.5, 1, float("nan"), 1, 0.5]),
-         V + "transfer.points[1][2]: must be a finite number"),
+        (
+            lambda v: v["transfer"]["points"].__setitem__(1, [0.5, 1, float("nan"), 1, 0.5]),
+            V + "transfer.points[1][2]: must be a finite number",
+        ),
         (lambda v: v["transfer"].update(points=[[0, 1, 1, 1, 0]]), V + "transfer.points: list should have at least 2 items"),
         (lambda v: v.update(transfer={"colormap": "jet", "opacity": [[0, 0], [1, 1]]}), V + "transfer.colormap: must be one of"),
-        (lambda v: v.update(transfer={"colormap": "viridis", "opacity": [[0, 0], [0, 1]]}),
-         V + "transfer.opacity[1]: density must increase"),
-        (lambda v: v.update(transfer={"colormap": "viridis", "opacity": [[0, 0], [1, 2]]}),
-         V + "transfer.opacity[1]: opacity a must be in [0, 1]"),
-        (lambda v: v.update(transfer={"colormap": "gray", "opacity": [[0, 0], [1, 1]], "range": [1, 0]}),
-         V + "transfer.range: the upper density must be greater than the lower"),
-        (lambda v: v.update(transfer={"colormap": "gray", "points": []}),
-         V + "transfer: a transfer function has exactly one of points or colormap"),
+        (
+            lambda v: v.update(transfer={"colormap": "viridis", "opacity": [[0, 0], [0, 1]]}),
+            V + "transfer.opacity[1]: density must increase",
+        ),
+        (
+            lambda v: v.update(transfer={"colormap": "viridis", "opacity": [[0, 0], [1, 2]]}),
+            V + "transfer.opacity[1]: opacity a must be in [0, 1]",
+        ),
+        (
+            lambda v: v.update(transfer={"colormap": "gray", "opacity": [[0, 0], [1, 1]], "range": [1, 0]}),
+            V + "transfer.range: the upper density must be greater than the lower",
+        ),
+        (
+            lambda v: v.update(transfer={"colormap": "gray", "points": []}),
+            V + "transfer: a transfer function has exactly one of points or colormap",
+        ),
         (lambda v: v.update(step=0), V + "step: must be > 0"),
         (lambda v: v.update(step=1e-6), V + "step: 1e-06 makes 3464102 steps across the bounds' diagonal"),
         (lambda v: v.update(reference_step=-1), V + "reference_step: must be > 0"),

@@ -69,8 +69,7 @@ class Buf:
 def _run(device, prog, name, n, *args, out_shape):
     program, cl = prog
     mf = cl.mem_flags
-    vals = [cl.Buffer(device.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a.a) if isinstance(a, Buf) else a
-            for a in args]
+    vals = [cl.Buffer(device.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a.a) if isinstance(a, Buf) else a for a in args]
     out = np.empty(out_shape, np.float32)
     ob = cl.Buffer(device.ctx, mf.WRITE_ONLY, out.nbytes)
     k = cl.Kernel(program, name)
@@ -116,8 +115,18 @@ def test_trilinear_and_gradient_match_scipy(device, prog, shape):
     n = 4000
     p = np.zeros((n, 4), np.float32)
     p[:, :3] = rng.uniform(-1.5, 1.5, (n, 3)) * [nx, ny, nz] * 0.6 + [nx / 2, ny / 2, nz / 2]
-    p[:10, :3] = [[0, 0, 0], [nx - 1, ny - 1, nz - 1], [-3, -3, -3], [nx + 3, 0, 0], [0.5, 0.5, 0.5],
-                  [nx - 1.5, 0, 0], [1, 2, 3], [-0.5, -0.5, -0.5], [nx - 0.5, ny - 0.5, nz - 0.5], [2.25, 0.75, 1.5]]
+    p[:10, :3] = [
+        [0, 0, 0],
+        [nx - 1, ny - 1, nz - 1],
+        [-3, -3, -3],
+        [nx + 3, 0, 0],
+        [0.5, 0.5, 0.5],
+        [nx - 1.5, 0, 0],
+        [1, 2, 3],
+        [-0.5, -0.5, -0.5],
+        [nx - 0.5, ny - 0.5, nz - 0.5],
+        [2.25, 0.75, 1.5],
+    ]
     out = _run(device, prog, "sample_grid", n, Buf(grid), np.array([nx, ny, nz, 0], np.int32), Buf(p), out_shape=(n, 4))
 
     def f(q):
@@ -135,8 +144,18 @@ def test_transfer_lookup_interpolates_the_table(device, prog):
     table = rng.uniform(0, 1, (tn, 4)).astype(np.float32)
     nodes = np.linspace(d0, d1, tn)
     d = np.concatenate([rng.uniform(d0 - 1, d1 + 1, 5000), nodes[:50], [d0, d1]]).astype(np.float32)
-    out = _run(device, prog, "lookup", len(d), Buf(table), np.int32(tn), np.float32(d0), np.float32((tn - 1) / (d1 - d0)),
-               Buf(d), out_shape=(len(d), 4))
+    out = _run(
+        device,
+        prog,
+        "lookup",
+        len(d),
+        Buf(table),
+        np.int32(tn),
+        np.float32(d0),
+        np.float32((tn - 1) / (d1 - d0)),
+        Buf(d),
+        out_shape=(len(d), 4),
+    )
     for c in range(4):
         # float32 positions in a 1025-entry table: ~1e-4 of an entry, times jumps of up to 1 here
         np.testing.assert_allclose(out[:, c], np.interp(d.astype(np.float64), nodes, table[:, c]), atol=2e-4)

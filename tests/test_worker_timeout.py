@@ -15,6 +15,7 @@ import os
 import time
 
 from farm_fixtures import REPO, TESTS, farm_factory, tiny_scene  # noqa: F401
+
 from worker.loop import EXIT_TASK_TIMEOUT
 
 FAULTY_ENV = {"PYTHONPATH": f"{TESTS}{os.pathsep}{REPO}"}

@@ -22,16 +22,20 @@ from service.scene.tiles import whole_window
 from service.scene.transforms import compose
 
 
-def volume_scene(grid_file="grid.npy", *, width=24, height=20, spp=1, jitter=False, seed=0, cam=None,
-                 shapes=(), lights=(), materials=None, **volume):
-    v = {"file": grid_file, "bounds": {"min": [-1, -1, -1], "max": [1, 1, 1]}, "step": 0.05,
-         "transfer": {"points": [[0, 1, 1, 1, 0], [1, 1, 1, 1, 0.5]]}}
+def volume_scene(
+    grid_file="grid.npy", *, width=24, height=20, spp=1, jitter=False, seed=0, cam=None, shapes=(), lights=(), materials=None, **volume
+):
+    v = {
+        "file": grid_file,
+        "bounds": {"min": [-1, -1, -1], "max": [1, 1, 1]},
+        "step": 0.05,
+        "transfer": {"points": [[0, 1, 1, 1, 0], [1, 1, 1, 1, 0.5]]},
+    }
     v.update(volume)
     return {
         "name": "volume-test",
         "camera": cam or {"eye": [0.3, 0.4, 3.5], "target": [0, 0, 0], "up": [0, 1, 0], "fov": 40.0},
-        "film": {"width": width, "height": height, "tile_size": max(width, height, 4),
-                 "filter": {"type": "box", "radius": 0.5}},
+        "film": {"width": width, "height": height, "tile_size": max(width, height, 4), "filter": {"type": "box", "radius": 0.5}},
         "integrator": {"type": "volume", "spp": spp, "seed": seed, "jitter": jitter},
         "materials": materials or {},
         "shapes": list(shapes),
@@ -56,8 +60,9 @@ def device_samples(d: dict, grid: np.ndarray, folder: Path, spp: int | None = No
     if not skip_empty:
         from worker.integrators.volume import VolumeCompositor
 
-        integrator = VolumeCompositor(r.device, scene, r.device_geometry.kernel_args, r.scene_buffers.kernel_args,
-                                      r.compiled.camera, grid=grid, skip_empty=False)
+        integrator = VolumeCompositor(
+            r.device, scene, r.device_geometry.kernel_args, r.scene_buffers.kernel_args, r.compiled.camera, grid=grid, skip_empty=False
+        )
     integrator.launch(tile, 0, spp, r.samples)
     n = tile.pixels * spp
     out = {}
@@ -148,7 +153,7 @@ class Marcher:
             h = l + v
             h /= np.linalg.norm(h, axis=1, keepdims=True)
             nh = np.maximum((n * h).sum(1, keepdims=True), 0.0)
-            term = E * (sh.kd * nl * rgb + sh.ks * nh ** sh.exponent)
+            term = E * (sh.kd * nl * rgb + sh.ks * nh**sh.exponent)
             out = out + np.where(nl > 0, term, 0.0)
         return out
 

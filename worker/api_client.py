@@ -13,8 +13,8 @@ import logging
 import os
 import secrets
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import httpx
 
@@ -95,8 +95,9 @@ class ApiClient:
         """One pass's photon map (.npy bytes): every photon task of the pass, in chunk order."""
         return self._call("GET", f"/v1/jobs/{job_id}/photons/{pass_index}.npy", keep_trying).content
 
-    def upload_photons(self, job_id: str, pass_index: int, chunk: int, fence: int, worker: str, npy: bytes,
-                       seconds: float, keep_trying: Callable[[], bool]) -> dict:
+    def upload_photons(
+        self, job_id: str, pass_index: int, chunk: int, fence: int, worker: str, npy: bytes, seconds: float, keep_trying: Callable[[], bool]
+    ) -> dict:
         resp = self._call(
             "PUT",
             f"/v1/jobs/{job_id}/photons/{pass_index}/{chunk}.npy",

@@ -9,8 +9,8 @@ disk). `AssetSource` is what the renderer asks, whichever it is.
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 
 class AssetError(RuntimeError):

@@ -88,7 +88,7 @@ class KernelLauncher:
         self.first_out = len(head) + n_varying + len(tail)
         self._outs: list | None = None
 
-    def launch(self, device: "Device", n_items: int, varying, outs: list, global_size: int = 0, local_size: int = 0) -> None:
+    def launch(self, device: Device, n_items: int, varying, outs: list, global_size: int = 0, local_size: int = 0) -> None:
         """Set the per-launch arguments and enqueue; global/local size 0: n_items rounded up
         to the device's local size, and that local size."""
         import numpy as np
@@ -96,7 +96,7 @@ class KernelLauncher:
 
         for i, v in enumerate(varying):
             self.kernel.set_arg(self.first_varying + i, np.int32(v))
-        if self._outs is None or any(a is not b for a, b in zip(self._outs, outs)):
+        if self._outs is None or any(a is not b for a, b in zip(self._outs, outs, strict=False)):
             for i, a in enumerate(outs):
                 self.kernel.set_arg(self.first_out + i, a)
             self._outs = list(outs)
@@ -129,7 +129,9 @@ def open_device(settings: Settings | None = None) -> Device:
     dev = devices[0]
     ctx = cl.Context([dev])
     queue = cl.CommandQueue(ctx)
-    return Device(ctx=ctx, queue=queue, device=dev, platform_name=f"{platform.name} {platform.version}".strip(), local_size=settings.local_size)
+    return Device(
+        ctx=ctx, queue=queue, device=dev, platform_name=f"{platform.name} {platform.version}".strip(), local_size=settings.local_size
+    )
 
 
 def default_device() -> Device:

@@ -23,9 +23,8 @@ from service.scene.tiles import Tile
 
 from .device import Device
 
-
-TABLE_MAX_MARGIN = 3   # SPLAT_TABLE_MAX_MARGIN in kernels/film/splat.cl
-TABLE_CHANNELS = 5     # SPLAT_CHANNELS
+TABLE_MAX_MARGIN = 3  # SPLAT_TABLE_MAX_MARGIN in kernels/film/splat.cl
+TABLE_CHANNELS = 5  # SPLAT_CHANNELS
 
 
 class SampleBuffers:
@@ -60,8 +59,9 @@ class TileFilm:
         self.sum_w = cl.Buffer(device.ctx, mf.READ_WRITE, 4 * region)
         self.aov0 = cl.Buffer(device.ctx, mf.READ_WRITE, 16 * max_tile * max_tile)
         self.aov1 = cl.Buffer(device.ctx, mf.READ_WRITE, 16 * max_tile * max_tile)
-        margin_define = (f"#define SPLAT_MARGIN {self.margin}\n#define SPLAT_FILTER {self.filter_type}\n"
-                         if self.margin <= TABLE_MAX_MARGIN else "")
+        margin_define = (
+            f"#define SPLAT_MARGIN {self.margin}\n#define SPLAT_FILTER {self.filter_type}\n" if self.margin <= TABLE_MAX_MARGIN else ""
+        )
         program = device.program(kernels.source("film/splat.cl", margin_define), ("-cl-mad-enable",))
         self.kernel = cl.Kernel(program, "splat_gather")
         self.weights_kernel = cl.Kernel(program, "filter_weights")
@@ -100,28 +100,70 @@ class TileFilm:
         q, ls = self.device.queue, (self.device.local_size,)
         if self.use_table:
             self.table_kernel(
-                q, (self.device.global_size(tile.pixels),), ls,
-                i32(tile.x0), i32(tile.y0), i32(tile.width), i32(tile.height), i32(n_samples), i32(self.margin),
+                q,
+                (self.device.global_size(tile.pixels),),
+                ls,
+                i32(tile.x0),
+                i32(tile.y0),
+                i32(tile.width),
+                i32(tile.height),
+                i32(n_samples),
+                i32(self.margin),
                 i32(0 if self._first_pass else 1),
-                i32(self.filter_type), f32(self.filter_r), f32(self.filter_p0), f32(self.filter_p1),
-                samples.radiance, samples.film, samples.aov0, samples.aov1, self.table, self.aov0, self.aov1,
+                i32(self.filter_type),
+                f32(self.filter_r),
+                f32(self.filter_p0),
+                f32(self.filter_p1),
+                samples.radiance,
+                samples.film,
+                samples.aov0,
+                samples.aov1,
+                self.table,
+                self.aov0,
+                self.aov1,
             )
             self._first_pass = False
             return
         weights = self._weights_buffer(samples)
         self.weights_kernel(
-            q, (self.device.global_size(tile.pixels * n_samples),), ls,
-            i32(tile.x0), i32(tile.y0), i32(tile.width), i32(tile.height), i32(n_samples), i32(self.margin),
-            i32(self.filter_type), f32(self.filter_r), f32(self.filter_p0), f32(self.filter_p1),
-            samples.film, weights,
+            q,
+            (self.device.global_size(tile.pixels * n_samples),),
+            ls,
+            i32(tile.x0),
+            i32(tile.y0),
+            i32(tile.width),
+            i32(tile.height),
+            i32(n_samples),
+            i32(self.margin),
+            i32(self.filter_type),
+            f32(self.filter_r),
+            f32(self.filter_p0),
+            f32(self.filter_p1),
+            samples.film,
+            weights,
         )
         self.kernel(
-            q, (self.device.global_size(region.pixels),), ls,
-            i32(tile.x0), i32(tile.y0), i32(tile.width), i32(tile.height),
-            i32(region.x0), i32(region.y0), i32(region.width), i32(region.height),
-            i32(n_samples), i32(self.margin),
-            samples.radiance, weights, samples.aov0, samples.aov1,
-            self.sum_wl, self.sum_w, self.aov0, self.aov1,
+            q,
+            (self.device.global_size(region.pixels),),
+            ls,
+            i32(tile.x0),
+            i32(tile.y0),
+            i32(tile.width),
+            i32(tile.height),
+            i32(region.x0),
+            i32(region.y0),
+            i32(region.width),
+            i32(region.height),
+            i32(n_samples),
+            i32(self.margin),
+            samples.radiance,
+            weights,
+            samples.aov0,
+            samples.aov1,
+            self.sum_wl,
+            self.sum_w,
+            self.aov0,
+            self.aov1,
         )
 
     def read(self, tile: Tile, region: Tile) -> tuple[np.ndarray, ...]:
@@ -130,16 +172,31 @@ class TileFilm:
         q = self.device.queue
         if self.use_table and self._first_pass:  # no samples were splatted
             zero = np.zeros(1, np.float32)
-            for buf, n in ((self.sum_wl, 16 * region.pixels), (self.sum_w, 4 * region.pixels),
-                           (self.aov0, 16 * tile.pixels), (self.aov1, 16 * tile.pixels)):
+            for buf, n in (
+                (self.sum_wl, 16 * region.pixels),
+                (self.sum_w, 4 * region.pixels),
+                (self.aov0, 16 * tile.pixels),
+                (self.aov1, 16 * tile.pixels),
+            ):
                 cl.enqueue_fill_buffer(q, buf, zero, 0, n)
         elif self.use_table:
             i32 = np.int32
             self.resolve_kernel(
-                q, (self.device.global_size(region.pixels),), (self.device.local_size,),
-                i32(tile.x0), i32(tile.y0), i32(tile.width), i32(tile.height),
-                i32(region.x0), i32(region.y0), i32(region.width), i32(region.height), i32(self.margin),
-                self.table, self.sum_wl, self.sum_w,
+                q,
+                (self.device.global_size(region.pixels),),
+                (self.device.local_size,),
+                i32(tile.x0),
+                i32(tile.y0),
+                i32(tile.width),
+                i32(tile.height),
+                i32(region.x0),
+                i32(region.y0),
+                i32(region.width),
+                i32(region.height),
+                i32(self.margin),
+                self.table,
+                self.sum_wl,
+                self.sum_w,
             )
         sum_wl = np.empty((region.height, region.width, 4), np.float32)
         sum_w = np.empty((region.height, region.width), np.float32)
@@ -155,6 +212,12 @@ class TileFilm:
         sum_wl, sum_w, a0, a1 = self.read(tile, region)
         aov = np.concatenate([a0, a1[..., :3]], axis=-1)
         return TileResult(
-            tile=tile, region=region, sum_wl=sum_wl, sum_w=sum_w,
-            aov_sum=aov, aov_count=a1[..., 3].copy(), samples=samples, seconds=seconds,
+            tile=tile,
+            region=region,
+            sum_wl=sum_wl,
+            sum_w=sum_w,
+            aov_sum=aov,
+            aov_count=a1[..., 3].copy(),
+            samples=samples,
+            seconds=seconds,
         )

@@ -109,13 +109,12 @@ class GeometryBuffers:
     bvh: BVH
     n_triangles: int
     n_spheres: int
-    bounds: np.ndarray     # (2, 3) world AABB of everything (zeros when empty)
-    build_seconds: float   # host BVH build, including input checks and conversion
+    bounds: np.ndarray  # (2, 3) world AABB of everything (zeros when empty)
+    build_seconds: float  # host BVH build, including input checks and conversion
     parallelograms: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int32))  # (k, 2) triangle pairs
 
     @classmethod
-    def build(cls, triangles: np.ndarray, spheres: np.ndarray, parallelograms: np.ndarray | None = None,
-              **bvh_options) -> "GeometryBuffers":
+    def build(cls, triangles: np.ndarray, spheres: np.ndarray, parallelograms: np.ndarray | None = None, **bvh_options) -> GeometryBuffers:
         """triangles: (n, 3, 3) float32 world-space vertices (n may be 0);
         spheres: (m, 4) float32 rows (cx, cy, cz, radius) (m may be 0);
         parallelograms: (k, 2) triangle index pairs (a, b), each intersected as one
@@ -134,8 +133,9 @@ class GeometryBuffers:
             if tris.ndim != 3 or tris.shape[1:] != (3, 3):
                 raise ValueError(f"triangles must have shape (n, 3, 3), got {tris.shape}")
             if not parallelogram_mask(tris, pairs).all():
-                raise ValueError("parallelograms: a pair is not two triangles (p0, p1, p2), (p0, p2, p3) "
-                                 "of a parallelogram (see parallelogram_mask)")
+                raise ValueError(
+                    "parallelograms: a pair is not two triangles (p0, p1, p2), (p0, p2, p3) " "of a parallelogram (see parallelogram_mask)"
+                )
             pairs = np.ascontiguousarray(pairs, np.int32)
             if len(np.unique(pairs)) != pairs.size:
                 raise ValueError("parallelograms: a triangle is in two pairs")
@@ -152,8 +152,9 @@ class GeometryBuffers:
             lo = np.minimum(lo, (sph[:, :3] - r).min(axis=0))
             hi = np.maximum(hi, (sph[:, :3] + r).max(axis=0))
         bounds = np.stack([lo, hi]) if (len(tris) or len(sph)) else np.zeros((2, 3), np.float32)
-        return cls(bvh=bvh, n_triangles=len(tris), n_spheres=len(sph), bounds=bounds,
-                   build_seconds=time.perf_counter() - t0, parallelograms=pairs)
+        return cls(
+            bvh=bvh, n_triangles=len(tris), n_spheres=len(sph), bounds=bounds, build_seconds=time.perf_counter() - t0, parallelograms=pairs
+        )
 
     @property
     def n_parallelograms(self) -> int:
@@ -187,8 +188,14 @@ class GeometryBuffers:
         args = GeometryArgs([nb, pb, np.int32(self.bvh.root), np.int32(self.n_triangles), np.int32(self.n_spheres)])
         args.n_primitives = self.n_primitives
         return DeviceGeometry(
-            nodes=nb, prims=pb, root=self.bvh.root, n_triangles=self.n_triangles, n_spheres=self.n_spheres,
-            nbytes=nodes.nbytes + prims.nbytes, kernel_args=args, n_parallelograms=self.n_parallelograms,
+            nodes=nb,
+            prims=pb,
+            root=self.bvh.root,
+            n_triangles=self.n_triangles,
+            n_spheres=self.n_spheres,
+            nbytes=nodes.nbytes + prims.nbytes,
+            kernel_args=args,
+            n_parallelograms=self.n_parallelograms,
         )
 
     @property
@@ -225,7 +232,11 @@ class RayQueries:
         dirs[:n, :3] = d
         mf = cl.mem_flags
         ctx = self.device.ctx
-        return n, cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=org), cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=dirs)
+        return (
+            n,
+            cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=org),
+            cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=dirs),
+        )
 
     def upload_rays(self, origins, directions, tmax=3.0e38):
         """Device buffers for a ray batch, to time queries without the transfers."""
@@ -237,8 +248,16 @@ class RayQueries:
         n, ob, db = rays
         if out is None:
             out = cl.Buffer(self.device.ctx, cl.mem_flags.WRITE_ONLY, max(n, 1) * 16)
-        self._closest(self.device.queue, (self.device.global_size(n),), (self.device.local_size,),
-                      *self.dev_geometry.kernel_args, ob, db, np.int32(n), out)
+        self._closest(
+            self.device.queue,
+            (self.device.global_size(n),),
+            (self.device.local_size,),
+            *self.dev_geometry.kernel_args,
+            ob,
+            db,
+            np.int32(n),
+            out,
+        )
         return out
 
     def occluded_buffers(self, rays, out=None):
@@ -247,8 +266,16 @@ class RayQueries:
         n, ob, db = rays
         if out is None:
             out = cl.Buffer(self.device.ctx, cl.mem_flags.WRITE_ONLY, max(n, 1) * 4)
-        self._occluded(self.device.queue, (self.device.global_size(n),), (self.device.local_size,),
-                       *self.dev_geometry.kernel_args, ob, db, np.int32(n), out)
+        self._occluded(
+            self.device.queue,
+            (self.device.global_size(n),),
+            (self.device.local_size,),
+            *self.dev_geometry.kernel_args,
+            ob,
+            db,
+            np.int32(n),
+            out,
+        )
         return out
 
     def closest(self, origins, directions, tmax=3.0e38):

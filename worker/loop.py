@@ -135,12 +135,13 @@ class Worker:
         lease_thread = threading.Thread(target=self._lease_loop, name="lease", daemon=True)
         lease_thread.start()
         self.api.wait_ready(keep_trying=lambda: not self.stopping.is_set())
+        idle_wait = max(0.05, min(2.0, self.settings.lease_seconds / 2))
         try:
             while not self.stopping.is_set():
                 task, doorbell = self._claim()
                 if task is None:
                     if doorbell is not None:
-                        self._redis(lambda: self.queue.wait_for_work(doorbell, max(0.05, min(2.0, self.settings.lease_seconds / 2))))
+                        self._redis(lambda doorbell=doorbell: self.queue.wait_for_work(doorbell, idle_wait))
                     continue
                 self._run_task(task)
         except GaveUp:
@@ -163,9 +164,7 @@ class Worker:
             try:
                 return fn()
             except (redis.ConnectionError, redis.TimeoutError, OSError) as e:
-                if (give_up_when_stopping and self.stopping.is_set()) or (
-                    patience is not None and time.monotonic() - start > patience
-                ):
+                if (give_up_when_stopping and self.stopping.is_set()) or (patience is not None and time.monotonic() - start > patience):
                     raise GaveUp(str(e)) from None
                 log.warning("Redis unreachable (%s); retrying in %.1f s", e, delay)
                 time.sleep(delay)
@@ -214,8 +213,10 @@ class Worker:
 
     # -- the per-task timeout ----------------------------------------------------------------
     def _timeout_message(self, cur: _InFlight) -> str:
-        return (f"{cur.task.name} exceeded tile_timeout_seconds={self.settings.tile_timeout_seconds:g} "
-                f"(running for {time.monotonic() - cur.started:.1f} s on worker {self.id})")
+        return (
+            f"{cur.task.name} exceeded tile_timeout_seconds={self.settings.tile_timeout_seconds:g} "
+            f"(running for {time.monotonic() - cur.started:.1f} s on worker {self.id})"
+        )
 
     def _watch_timeout(self, cur: _InFlight) -> None:
         now = time.monotonic()
@@ -235,8 +236,12 @@ class Worker:
         """The kernel did not return: record the failure, let an upload in flight finish, exit."""
         try:
             message = self._timeout_message(cur)
-            log.error("job %s: %s; its kernel cannot be interrupted: exiting with code %d so that a supervisor "
-                      "restarts this worker", cur.task.job, message, EXIT_TASK_TIMEOUT)
+            log.error(
+                "job %s: %s; its kernel cannot be interrupted: exiting with code %d so that a supervisor " "restarts this worker",
+                cur.task.job,
+                message,
+                EXIT_TASK_TIMEOUT,
+            )
             self._fail(cur, TaskTimeout(message), with_traceback=False, give_up_when_stopping=False)
             upload = self._upload_thread
             if upload is not None:
@@ -278,8 +283,12 @@ class Worker:
         if cur is None:
             keep_trying = lambda: not self.stopping.is_set()  # noqa: E731
         else:
-            keep_trying = lambda: not (self.stopping.is_set() or cur.cancelled.is_set()  # noqa: E731
-                                       or cur.lost.is_set() or cur.timed_out.is_set())
+            keep_trying = lambda: not (
+                self.stopping.is_set()
+                or cur.cancelled.is_set()  # noqa: E731
+                or cur.lost.is_set()
+                or cur.timed_out.is_set()
+            )
         photons = photons_from_bytes(self.api.photon_pass(job_id, pass_index, keep_trying))
         log.info("job %s: photon map of pass %d fetched (%d photons)", job_id, pass_index, len(photons))
         return photons
@@ -408,9 +417,11 @@ class Worker:
         if not isinstance(e, TaskTimeout):
             self.cache.drop(task.job)  # a failed build or a broken renderer is not reused
         try:
-            status = self._redis(lambda: self.queue.fail(self.id, task, error, lines),
-                                 give_up_when_stopping=give_up_when_stopping,
-                                 patience=None if give_up_when_stopping else self.settings.lease_seconds)
+            status = self._redis(
+                lambda: self.queue.fail(self.id, task, error, lines),
+                give_up_when_stopping=give_up_when_stopping,
+                patience=None if give_up_when_stopping else self.settings.lease_seconds,
+            )
             log.info("job %s %s: failure recorded (%s)", task.job, task.name, status)
         except (redis.RedisError, GaveUp) as e2:
             log.error("could not record the failure of %s (%s); its lease will hand it on", task.name, e2)

@@ -19,9 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 # pos, the surface normal (octahedral, 2x16 bits, as the kernels encode it), the incoming direction, power.
-PHOTON_DTYPE = np.dtype(
-    [("pos", np.float32, 3), ("normal", np.uint32), ("dir", np.float32, 3), ("power", np.float32, 3)]
-)
+PHOTON_DTYPE = np.dtype([("pos", np.float32, 3), ("normal", np.uint32), ("dir", np.float32, 3), ("power", np.float32, 3)])
 
 
 def photons_to_bytes(photons: np.ndarray) -> bytes:
@@ -45,10 +43,10 @@ def cell_hash(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray, mask: int) -> np.n
 
 @dataclass
 class PhotonGrid:
-    pos: np.ndarray     # (n, 4) float32, sorted by bucket
-    dir: np.ndarray     # (n, 4) float32
-    power: np.ndarray   # (n, 4) float32
-    cells: np.ndarray   # (buckets, 2) int32: [start, end) per bucket
+    pos: np.ndarray  # (n, 4) float32, sorted by bucket
+    dir: np.ndarray  # (n, 4) float32
+    power: np.ndarray  # (n, 4) float32
+    cells: np.ndarray  # (buckets, 2) int32: [start, end) per bucket
     mask: int
     origin: np.ndarray  # (3,) float32
     inv_cell: float
@@ -80,9 +78,14 @@ def build_grid(photons: np.ndarray, r_max: float) -> PhotonGrid:
     pos4 = four(photons["pos"])
     pos4[:, 3] = photons["normal"][order].view(np.float32)
     return PhotonGrid(
-        pos=pos4, dir=four(photons["dir"]), power=four(photons["power"]),
-        cells=np.stack([starts, ends], axis=1).astype(np.int32), mask=buckets - 1,
-        origin=origin.astype(np.float32), inv_cell=float(1.0 / cell), r_max=float(r_max),
+        pos=pos4,
+        dir=four(photons["dir"]),
+        power=four(photons["power"]),
+        cells=np.stack([starts, ends], axis=1).astype(np.int32),
+        mask=buckets - 1,
+        origin=origin.astype(np.float32),
+        inv_cell=float(1.0 / cell),
+        r_max=float(r_max),
     )
 
 

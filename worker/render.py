@@ -15,7 +15,8 @@ chunk, exactly as the farm's photon tasks split them).
 from __future__ import annotations
 
 import time
-from typing import Callable
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from service.imaging.assemble import FilmAccumulator, Image
 from service.protocol.tile_result import TileResult
@@ -25,12 +26,14 @@ from service.settings import get_settings
 
 from .assets import AssetSource
 from .device import Device, default_device
+
+if TYPE_CHECKING:
+    import numpy as np
 from .film import SampleBuffers, TileFilm
 from .geometry import GeometryBuffers
 from .integrators import make_integrator
 from .scene_compile import compile_scene
 from .scene_device import SceneBuffers
-
 
 MIN_PASS_ITEMS = 32768
 
@@ -46,7 +49,7 @@ class SceneRenderer:
         assets: AssetSource | None = None,
         device: Device | None = None,
         samples_per_pass: int | None = None,
-        photon_source: Callable[[int], "np.ndarray"] | None = None,
+        photon_source: Callable[[int], np.ndarray] | None = None,
     ):
         t0 = time.perf_counter()
         self.scene = scene
@@ -66,7 +69,12 @@ class SceneRenderer:
         self.film = TileFilm(self.device, scene.film, self.max_tile)
         self.samples = SampleBuffers(self.device, tile_pixels * self.samples_per_pass)
         self.integrator = make_integrator(
-            self.device, scene, cs, self.device_geometry.kernel_args, self.scene_buffers.kernel_args, assets,
+            self.device,
+            scene,
+            cs,
+            self.device_geometry.kernel_args,
+            self.scene_buffers.kernel_args,
+            assets,
             bounds=self.geometry.bounds,
         )
         self.photon_tracer = None
@@ -84,12 +92,12 @@ class SceneRenderer:
         self.prepare_seconds = time.perf_counter() - t0
 
     # -- photon mapping ------------------------------------------------------------------
-    def trace_photons(self, pass_index: int, chunk: int) -> "np.ndarray":
+    def trace_photons(self, pass_index: int, chunk: int) -> np.ndarray:
         """The photons that photon task `chunk` of pass `pass_index` stores."""
         photon0, count = self.scene.integrator.chunks()[chunk]
         return self.photon_tracer.trace(pass_index, photon0, count)
 
-    def trace_pass(self, pass_index: int) -> "np.ndarray":
+    def trace_pass(self, pass_index: int) -> np.ndarray:
         import numpy as np
 
         n_chunks = len(self.scene.integrator.chunks())

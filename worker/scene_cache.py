@@ -9,7 +9,8 @@ comes back.
 from __future__ import annotations
 
 from collections import OrderedDict
-from typing import Callable, Generic, TypeVar
+from collections.abc import Callable
+from typing import Generic, TypeVar
 
 R = TypeVar("R")
 

@@ -49,21 +49,21 @@ _QUAD_UVS = np.array([(0, 0), (1, 0), (1, 1), (0, 1)], dtype=np.float64)[_QUAD_T
 
 @dataclass
 class CompiledScene:
-    triangles: np.ndarray      # (n, 3, 3) float32 world-space vertices
-    tri_normals: np.ndarray    # (n, 3, 4) float32, w = 1 where shading normals exist
-    tri_info: np.ndarray       # (n, 4) int32: material, light, emission, flags
-    spheres: np.ndarray        # (m, 4) float32: centre, radius
-    sphere_info: np.ndarray    # (m, 4) int32
-    materials: np.ndarray      # (k, 4, 4) float32
-    emissions: np.ndarray      # (e, 4) float32
-    lights: np.ndarray         # (l, 3, 4) float32
-    light_cdf: np.ndarray      # (l,) float32: inclusive cumulative selection probability
-    light_table: np.ndarray    # (l, 2) float32: alias table (keep probability, alias index as int bits)
-    tri_ng: np.ndarray         # (n, 4) float32: unit geometric normal, w = 1 where shading normals exist
-    tri_uvs: np.ndarray        # (n, 3, 2) float32: texture coordinates of the vertices
-    textures: TextureAtlas     # texels, tex_info, tex_levels (kernels/textures/texture_lookup.cl)
-    lane_tables: np.ndarray    # (LANE_TABLE_ROWS, LANE_TABLE_W) float32: lights and materials by field
-    env_light: int             # index in lights, or -1
+    triangles: np.ndarray  # (n, 3, 3) float32 world-space vertices
+    tri_normals: np.ndarray  # (n, 3, 4) float32, w = 1 where shading normals exist
+    tri_info: np.ndarray  # (n, 4) int32: material, light, emission, flags
+    spheres: np.ndarray  # (m, 4) float32: centre, radius
+    sphere_info: np.ndarray  # (m, 4) int32
+    materials: np.ndarray  # (k, 4, 4) float32
+    emissions: np.ndarray  # (e, 4) float32
+    lights: np.ndarray  # (l, 3, 4) float32
+    light_cdf: np.ndarray  # (l,) float32: inclusive cumulative selection probability
+    light_table: np.ndarray  # (l, 2) float32: alias table (keep probability, alias index as int bits)
+    tri_ng: np.ndarray  # (n, 4) float32: unit geometric normal, w = 1 where shading normals exist
+    tri_uvs: np.ndarray  # (n, 3, 2) float32: texture coordinates of the vertices
+    textures: TextureAtlas  # texels, tex_info, tex_levels (kernels/textures/texture_lookup.cl)
+    lane_tables: np.ndarray  # (LANE_TABLE_ROWS, LANE_TABLE_W) float32: lights and materials by field
+    env_light: int  # index in lights, or -1
     camera: dict = field(default_factory=dict)
     shape_of_triangle: np.ndarray | None = None  # (n,) int32: which scene shape made each triangle
     # (k, 2) int32: triangle pairs (a, b) of rectangles, quads and box faces that are
@@ -130,19 +130,20 @@ def material_record(m) -> np.ndarray:
 # register permute instead of a gather. Rows:
 LANE_TABLE_W = 32
 LT_LIGHT_TYPE, LT_LIGHT_INDEX, LT_LIGHT_FLAGS, LT_LIGHT_PMF = 0, 1, 2, 3
-LT_LIGHT_LE = 4        # 3 rows: radiance / intensity
+LT_LIGHT_LE = 4  # 3 rows: radiance / intensity
 LT_LIGHT_AREA = 7
-LT_LIGHT_P = 8         # 3 rows: triangle p0, point position, sphere centre
-LT_LIGHT_E1 = 11       # 3 rows: triangle p1 - p0 (sphere: radius in the first)
-LT_LIGHT_E2 = 14       # 3 rows: triangle p2 - p0
-LT_LIGHT_N = 17        # 3 rows: triangle unit normal
+LT_LIGHT_P = 8  # 3 rows: triangle p0, point position, sphere centre
+LT_LIGHT_E1 = 11  # 3 rows: triangle p1 - p0 (sphere: radius in the first)
+LT_LIGHT_E2 = 14  # 3 rows: triangle p2 - p0
+LT_LIGHT_N = 17  # 3 rows: triangle unit normal
 LT_ALIAS_KEEP, LT_ALIAS_INDEX = 20, 21
-LT_MAT = 22            # 13 rows: type, flags, p0, p1, c0 rgb, c1 rgb, c2 rgb
+LT_MAT = 22  # 13 rows: type, flags, p0, p1, c0 rgb, c1 rgb, c2 rgb
 LANE_TABLE_ROWS = 35
 
 
-def lane_tables(triangles: np.ndarray, spheres: np.ndarray, lights: np.ndarray, light_table: np.ndarray,
-                materials: np.ndarray) -> np.ndarray:
+def lane_tables(
+    triangles: np.ndarray, spheres: np.ndarray, lights: np.ndarray, light_table: np.ndarray, materials: np.ndarray
+) -> np.ndarray:
     t = np.zeros((LANE_TABLE_ROWS, LANE_TABLE_W), np.float32)
     n = min(len(lights), LANE_TABLE_W)
     if n:
@@ -151,9 +152,9 @@ def lane_tables(triangles: np.ndarray, spheres: np.ndarray, lights: np.ndarray, 
         t[LT_LIGHT_INDEX, :n] = rec[:, 0, 1]
         t[LT_LIGHT_FLAGS, :n] = rec[:, 0, 2]
         t[LT_LIGHT_PMF, :n] = rec[:, 0, 3]
-        t[LT_LIGHT_LE:LT_LIGHT_LE + 3, :n] = rec[:, 1, :3].T
+        t[LT_LIGHT_LE : LT_LIGHT_LE + 3, :n] = rec[:, 1, :3].T
         t[LT_LIGHT_AREA, :n] = rec[:, 1, 3]
-        t[LT_LIGHT_P:LT_LIGHT_P + 3, :n] = rec[:, 2, :3].T
+        t[LT_LIGHT_P : LT_LIGHT_P + 3, :n] = rec[:, 2, :3].T
         tri = rec[:, 0, 0] == LIGHT_TRIANGLE
         if tri.any():
             v = triangles[rec[tri, 0, 1].astype(np.int64)].astype(np.float64)
@@ -161,23 +162,23 @@ def lane_tables(triangles: np.ndarray, spheres: np.ndarray, lights: np.ndarray, 
             nrm = np.cross(e1, e2)
             nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
             cols = np.nonzero(tri)[0]
-            t[LT_LIGHT_P:LT_LIGHT_P + 3, cols] = v[:, 0].T
-            t[LT_LIGHT_E1:LT_LIGHT_E1 + 3, cols] = e1.T
-            t[LT_LIGHT_E2:LT_LIGHT_E2 + 3, cols] = e2.T
-            t[LT_LIGHT_N:LT_LIGHT_N + 3, cols] = nrm.T
+            t[LT_LIGHT_P : LT_LIGHT_P + 3, cols] = v[:, 0].T
+            t[LT_LIGHT_E1 : LT_LIGHT_E1 + 3, cols] = e1.T
+            t[LT_LIGHT_E2 : LT_LIGHT_E2 + 3, cols] = e2.T
+            t[LT_LIGHT_N : LT_LIGHT_N + 3, cols] = nrm.T
         sph = rec[:, 0, 0] == LIGHT_SPHERE
         if sph.any():
             c = spheres[rec[sph, 0, 1].astype(np.int64)]
             cols = np.nonzero(sph)[0]
-            t[LT_LIGHT_P:LT_LIGHT_P + 3, cols] = c[:, :3].T
+            t[LT_LIGHT_P : LT_LIGHT_P + 3, cols] = c[:, :3].T
             t[LT_LIGHT_E1, cols] = c[:, 3]
         t[LT_ALIAS_KEEP, :n] = light_table[:n, 0]
         t[LT_ALIAS_INDEX, :n] = light_table[:n, 1]
     m = min(len(materials), LANE_TABLE_W)
-    t[LT_MAT:LT_MAT + 4, :m] = materials[:m, 0, :].T
-    t[LT_MAT + 4:LT_MAT + 7, :m] = materials[:m, 1, :3].T
-    t[LT_MAT + 7:LT_MAT + 10, :m] = materials[:m, 2, :3].T
-    t[LT_MAT + 10:LT_MAT + 13, :m] = materials[:m, 3, :3].T
+    t[LT_MAT : LT_MAT + 4, :m] = materials[:m, 0, :].T
+    t[LT_MAT + 4 : LT_MAT + 7, :m] = materials[:m, 1, :3].T
+    t[LT_MAT + 7 : LT_MAT + 10, :m] = materials[:m, 2, :3].T
+    t[LT_MAT + 10 : LT_MAT + 13, :m] = materials[:m, 3, :3].T
     return t
 
 
@@ -288,7 +289,7 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
         return add_record(m, f"shapes[{si}].material")
 
     tri_chunks, nrm_chunks, uv_chunks, info_chunks, owner_chunks = [], [], [], [], []
-    pair_chunks: list[np.ndarray] = []   # candidate parallelograms: each quad's two triangles
+    pair_chunks: list[np.ndarray] = []  # candidate parallelograms: each quad's two triangles
     n_tris = 0
     spheres, sphere_info = [], []
     emissions: list[tuple[float, float, float]] = []

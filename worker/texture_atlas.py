@@ -34,7 +34,7 @@ class TextureAtlas:
     info: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 4), np.float32))  # (k, 2, 4) float32
     levels: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))  # (l, 4) float32
     _index: dict = field(default_factory=dict)
-    _images: dict = field(default_factory=dict)   # _source(texture) -> (first level row, number of levels)
+    _images: dict = field(default_factory=dict)  # _source(texture) -> (first level row, number of levels)
     _chunks: list = field(default_factory=list)
     _rows: list = field(default_factory=list)
     _level_rows: list = field(default_factory=list)
@@ -60,8 +60,7 @@ class TextureAtlas:
                 image = load_texture(data, texture.format, texture.colorspace)
                 total = self._base_texels + image.shape[0] * image.shape[1]
                 if total > max_texels:
-                    raise TextureLimitError(
-                        f"{where}: the textures' {total} texels exceed the limit max_texture_texels={max_texels}")
+                    raise TextureLimitError(f"{where}: the textures' {total} texels exceed the limit max_texture_texels={max_texels}")
                 self.add_decoded(texture, image)
             first, n_levels = self._images[self._source(texture)]
             scale = texture.scale
@@ -91,7 +90,7 @@ class TextureAtlas:
         """Store an image (and its mip levels): (first level row, number of levels)."""
         first = len(self._level_rows)
         self._base_texels += image.shape[0] * image.shape[1]
-        for level in (mip_levels(image) if mipmapped else [image]):
+        for level in mip_levels(image) if mipmapped else [image]:
             h, w = level.shape[:2]
             rgba = np.zeros((h * w, 4), np.float32)
             rgba[:, :3] = level.reshape(-1, 3)
@@ -100,7 +99,7 @@ class TextureAtlas:
             self._count += h * w
         return first, len(self._level_rows) - first
 
-    def finish(self) -> "TextureAtlas":
+    def finish(self) -> TextureAtlas:
         if self._chunks:
             self.texels = np.concatenate(self._chunks)
             self.info = np.stack(self._rows)

@@ -23,7 +23,7 @@ def uv_grid() -> np.ndarray:
         for col in range(CELLS):
             v = 1.0 - (row + 0.5) / CELLS  # row 0 is the top: v = 1
             rgb = colorsys.hsv_to_rgb(col / CELLS, 0.65, 0.35 + 0.6 * v)
-            img[row * cell:(row + 1) * cell, col * cell:(col + 1) * cell] = rgb
+            img[row * cell : (row + 1) * cell, col * cell : (col + 1) * cell] = rgb
     lines = (np.arange(SIZE) % cell) < 2
     img[lines, :] *= 0.25
     img[:, lines] *= 0.25

@@ -72,7 +72,9 @@ _SESSION_VERSION = "v1"
 client_bearer = HTTPBearer(auto_error=False, scheme_name="clientToken", description="CLFARM_TOKEN: submit, read, cancel")
 worker_bearer = HTTPBearer(auto_error=False, scheme_name="workerToken", description="CLFARM_WORKER_TOKEN: upload tile results")
 session_cookie = APIKeyCookie(
-    name=SESSION_COOKIE, auto_error=False, scheme_name="sessionCookie",
+    name=SESSION_COOKIE,
+    auto_error=False,
+    scheme_name="sessionCookie",
     description="set by POST /v1/session (the dashboard); authorizes GET and HEAD only",
 )
 
@@ -142,8 +144,9 @@ def _unauthorized(what: str) -> ApiError:
     return ApiError(401, f"missing or wrong bearer token: this route needs {what}", headers={"WWW-Authenticate": "Bearer"})
 
 
-def _authorize(request: Request, s: Settings, bearer: HTTPAuthorizationCredentials | None, allowed: set[str],
-               what: str, cookie: str | None = None) -> None:
+def _authorize(
+    request: Request, s: Settings, bearer: HTTPAuthorizationCredentials | None, allowed: set[str], what: str, cookie: str | None = None
+) -> None:
     if not auth_enabled(s):
         return
     token = bearer.credentials if bearer is not None else None

@@ -21,8 +21,8 @@ from ..scene.film import Film
 class Image:
     """A reconstructed frame over the film window (x0, y0)-(x1, y1)."""
 
-    rgba: np.ndarray    # (h, w, 4) float32
-    depth: np.ndarray   # (h, w) float32, first-hit distance along the ray (0 where none)
+    rgba: np.ndarray  # (h, w, 4) float32
+    depth: np.ndarray  # (h, w) float32, first-hit distance along the ray (0 where none)
     normal: np.ndarray  # (h, w, 3) float32, first-hit shading normal (world space)
     albedo: np.ndarray  # (h, w, 3) float32, first-hit reflectance
     x0: int

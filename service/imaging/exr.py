@@ -51,9 +51,7 @@ def write_exr(path: str | os.PathLike, image: Image, metadata: dict, half: bool 
     path = Path(path)
     h, w = image.depth.shape
     channels = COLOR_CHANNELS + AOV_CHANNELS
-    px = np.concatenate(
-        [image.rgba, image.depth[..., None], image.normal, image.albedo], axis=-1
-    ).astype(np.float32)
+    px = np.concatenate([image.rgba, image.depth[..., None], image.normal, image.albedo], axis=-1).astype(np.float32)
     spec = oiio.ImageSpec(w, h, len(channels), oiio.FLOAT)
     spec.channelnames = channels
     if half:
@@ -87,9 +85,7 @@ def read_exr(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:
         channels = {name: px[..., i] for i, name in enumerate(spec.channelnames)}
         attrs = {a.name: a.value for a in spec.extra_attribs}
         attrs["__window__"] = (spec.x, spec.y, spec.width, spec.height, spec.full_width, spec.full_height)
-        attrs["__formats__"] = {
-            name: str(spec.channelformat(i)) for i, name in enumerate(spec.channelnames)
-        }
+        attrs["__formats__"] = {name: str(spec.channelformat(i)) for i, name in enumerate(spec.channelnames)}
         return channels, attrs
     finally:
         inp.close()

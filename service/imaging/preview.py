@@ -23,7 +23,7 @@ def srgb_encode(linear: np.ndarray) -> np.ndarray:
 
 def tonemap(image: Image, exposure: float = 0.0) -> np.ndarray:
     """(h, w, 3) uint8 sRGB of the full film (pixels outside the crop are black)."""
-    rgb = image.rgba[..., :3] * (2.0 ** exposure)
+    rgb = image.rgba[..., :3] * (2.0**exposure)
     out = (srgb_encode(rgb) * 255.0 + 0.5).astype(np.uint8)
     h, w = out.shape[:2]
     yy, xx = np.mgrid[0:h, 0:w]

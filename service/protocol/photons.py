@@ -19,9 +19,7 @@ import io
 
 import numpy as np
 
-PHOTON_DTYPE = np.dtype(
-    [("pos", np.float32, 3), ("normal", np.uint32), ("dir", np.float32, 3), ("power", np.float32, 3)]
-)
+PHOTON_DTYPE = np.dtype([("pos", np.float32, 3), ("normal", np.uint32), ("dir", np.float32, 3), ("power", np.float32, 3)])
 
 # Slack for the .npy header (a few hundred bytes in practice).
 NPY_HEADER_BYTES = 4096

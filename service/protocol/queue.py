@@ -85,8 +85,8 @@ from typing import Any
 
 import redis
 import redis.asyncio as aioredis
-from redis.backoff import ExponentialBackoff
 from redis.asyncio.retry import Retry as AsyncRetry
+from redis.backoff import ExponentialBackoff
 from redis.retry import Retry
 
 from ..jobs import Job, JobList, JobState, PhotonTaskInfo, TileCounts, TileInfo, TileState, WorkerInfo
@@ -542,7 +542,8 @@ if token and redis.call('GET', P .. ':token:' .. token) == jid then redis.call('
 purge(jid)
 redis.call('ZREM', P .. ':jobs', jid)
 redis.call('ZREM', P .. ':jobs:' .. state, jid)
-redis.call('DEL', jk, tkey(jid, 'tile'), tkey(jid, 'photon'), jk .. ':events', jk .. ':log', jk .. ':workerfails', jk .. ':blocklist', jk .. ':finalize')
+redis.call('DEL', jk, tkey(jid, 'tile'), tkey(jid, 'photon'), jk .. ':events', jk .. ':log',
+  jk .. ':workerfails', jk .. ':blocklist', jk .. ':finalize')
 return 'ok'
 """
 
@@ -689,7 +690,7 @@ class Queue:
         self._heartbeat, self._now, self._abort = s(_HEARTBEAT), s(_NOW), s(_ABORT)
 
     @classmethod
-    def from_settings(cls, settings, client: redis.Redis | None = None) -> "Queue":
+    def from_settings(cls, settings, client: redis.Redis | None = None) -> Queue:
         if client is None:
             if not settings.redis_url:
                 raise QueueUnavailable("no Redis configured (set CLFARM_REDIS_URL)")
@@ -864,9 +865,19 @@ class Queue:
         """Report a failed tile: 'requeued', 'failed' (the job failed) or 'stale'."""
         return self._fail(
             args=[
-                self.prefix, worker, task.job, task.tile, task.fence, task.stream, task.entry_id,
-                error[:4000], json.dumps([line[:500] for line in log_lines[-40:]]),
-                self.max_attempts, self.blocklist_failures, self.lease_ms, task.kind,
+                self.prefix,
+                worker,
+                task.job,
+                task.tile,
+                task.fence,
+                task.stream,
+                task.entry_id,
+                error[:4000],
+                json.dumps([line[:500] for line in log_lines[-40:]]),
+                self.max_attempts,
+                self.blocklist_failures,
+                self.lease_ms,
+                task.kind,
             ]
         )
 
@@ -894,7 +905,7 @@ class Queue:
         for wid, _ in rows:
             p.hgetall(self._k("worker", wid))
         out = []
-        for (wid, score), h in zip(rows, p.execute()):
+        for (wid, score), h in zip(rows, p.execute(), strict=False):
             last = score / 1000.0
             out.append(
                 WorkerInfo(

@@ -30,13 +30,13 @@ CHANNELS = COLOR + ("W",) + AOV_CHANNELS + ("count",)
 
 @dataclass
 class TileResult:
-    tile: Tile            # the tile's own pixels
-    region: Tile          # tile + filter margin, clipped to the film window
-    sum_wl: np.ndarray    # (region.h, region.w, 4) float32: Σ f·(R, G, B, α)
-    sum_w: np.ndarray     # (region.h, region.w) float32
-    aov_sum: np.ndarray   # (tile.h, tile.w, 7) float32: Z, N.xyz, albedo.rgb summed over samples
+    tile: Tile  # the tile's own pixels
+    region: Tile  # tile + filter margin, clipped to the film window
+    sum_wl: np.ndarray  # (region.h, region.w, 4) float32: Σ f·(R, G, B, α)
+    sum_w: np.ndarray  # (region.h, region.w) float32
+    aov_sum: np.ndarray  # (tile.h, tile.w, 7) float32: Z, N.xyz, albedo.rgb summed over samples
     aov_count: np.ndarray  # (tile.h, tile.w) float32: samples per pixel
-    samples: int = 0      # samples taken (tile pixels × spp)
+    samples: int = 0  # samples taken (tile pixels × spp)
     seconds: float = 0.0  # render time on the worker
     attributes: dict = field(default_factory=dict)
 
@@ -86,7 +86,7 @@ class TileResult:
         return image_bytes(lambda path: self.write_exr(path, full_width, full_height), ".exr")
 
     @classmethod
-    def read_exr(cls, path: str | os.PathLike) -> "TileResult":
+    def read_exr(cls, path: str | os.PathLike) -> TileResult:
         import OpenImageIO as oiio
 
         inp = oiio.ImageInput.open(str(path))
@@ -129,5 +129,5 @@ class TileResult:
             inp.close()
 
     @classmethod
-    def from_exr_bytes(cls, data: bytes) -> "TileResult":
+    def from_exr_bytes(cls, data: bytes) -> TileResult:
         return bytes_to_file(data, cls.read_exr, ".exr")

@@ -29,7 +29,7 @@ class Camera(ContractModel):
     far: float = Field(default=1e4, gt=0.0, description="far clip distance (projection matrix only)")
 
     @model_validator(mode="after")
-    def _check_frame(self) -> "Camera":
+    def _check_frame(self) -> Camera:
         g = np.subtract(self.target, self.eye)
         if np.linalg.norm(g) < 1e-9:
             raise ValueError("target: must differ from eye")

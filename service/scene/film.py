@@ -19,7 +19,7 @@ exceeds the radius; the integrals are what ``tests/test_filters.py`` checks):
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 from pydantic import Field, ValidationInfo, model_validator
 
@@ -50,9 +50,7 @@ class MitchellFilter(ContractModel):
     c: float = Field(default=1.0 / 3.0, ge=0.0, le=1.0, description="Mitchell-Netravali C")
 
 
-Filter = Annotated[
-    Union[BoxFilter, TentFilter, GaussianFilter, MitchellFilter], Field(discriminator="type")
-]
+Filter = Annotated[BoxFilter | TentFilter | GaussianFilter | MitchellFilter, Field(discriminator="type")]
 
 FILTER_CODES = {"box": 0, "tent": 1, "gaussian": 2, "mitchell": 3}
 
@@ -81,7 +79,7 @@ class Crop(ContractModel):
     y1: int = Field(gt=0)
 
     @model_validator(mode="after")
-    def _ordered(self) -> "Crop":
+    def _ordered(self) -> Crop:
         if self.x1 <= self.x0:
             raise ValueError("x1: must be greater than x0")
         if self.y1 <= self.y0:
@@ -98,16 +96,14 @@ class Film(ContractModel):
     half: bool = Field(default=False, description="store the EXR colour channels as half floats")
 
     @model_validator(mode="after")
-    def _check_size(self, info: ValidationInfo) -> "Film":
+    def _check_size(self, info: ValidationInfo) -> Film:
         limits = limits_of(info)
         if self.width > limits.max_width:
             raise ValueError(f"width: {self.width} exceeds the limit max_width={limits.max_width}")
         if self.height > limits.max_height:
             raise ValueError(f"height: {self.height} exceeds the limit max_height={limits.max_height}")
         if self.width * self.height > limits.max_pixels:
-            raise ValueError(
-                f"{self.width}x{self.height} pixels exceeds the limit max_pixels={limits.max_pixels}"
-            )
+            raise ValueError(f"{self.width}x{self.height} pixels exceeds the limit max_pixels={limits.max_pixels}")
         if self.crop is not None and (self.crop.x1 > self.width or self.crop.y1 > self.height):
             raise ValueError("crop: must lie inside the film (x1 <= width, y1 <= height)")
         return self

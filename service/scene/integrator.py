@@ -16,7 +16,7 @@ pixel centre with the steps at the segment midpoints.
 
 from __future__ import annotations
 
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 from pydantic import Field, ValidationInfo, model_validator
 
@@ -29,7 +29,7 @@ class IntegratorBase(ContractModel):
     seed: int = Field(default=0, ge=0, le=2**32 - 1, description="keys the random numbers of the job")
 
     @model_validator(mode="after")
-    def _spp_limit(self, info: ValidationInfo) -> "IntegratorBase":
+    def _spp_limit(self, info: ValidationInfo) -> IntegratorBase:
         limits = limits_of(info)
         if self.spp > limits.max_spp:
             raise ValueError(f"spp: {self.spp} exceeds the limit max_spp={limits.max_spp}")
@@ -85,7 +85,7 @@ class PhotonIntegrator(IntegratorBase):
         return out
 
     @model_validator(mode="after")
-    def _photon_limit(self, info: ValidationInfo) -> "PhotonIntegrator":
+    def _photon_limit(self, info: ValidationInfo) -> PhotonIntegrator:
         limits = limits_of(info)
         if self.photons * self.passes > limits.max_photons:
             raise ValueError(f"photons: {self.photons} x {self.passes} passes exceeds the limit max_photons={limits.max_photons}")
@@ -99,4 +99,4 @@ class VolumeIntegrator(IntegratorBase):
     jitter: bool = Field(default=True, description="jitter film positions and the first step; false: centres, midpoints")
 
 
-Integrator = Annotated[Union[PathIntegrator, PhotonIntegrator, VolumeIntegrator], Field(discriminator="type")]
+Integrator = Annotated[PathIntegrator | PhotonIntegrator | VolumeIntegrator, Field(discriminator="type")]

@@ -8,7 +8,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 from pydantic import Field
 
@@ -26,4 +26,4 @@ class EnvironmentLight(ContractModel):
     radiance: RGB = Field(description="constant radiance arriving from every direction")
 
 
-Light = Annotated[Union[PointLight, EnvironmentLight], Field(discriminator="type")]
+Light = Annotated[PointLight | EnvironmentLight, Field(discriminator="type")]

@@ -25,7 +25,11 @@ class Limits(BaseModel):
     max_lights: int = Field(default=10_000, ge=0)
     max_inline_vertices: int = Field(default=2_000_000, ge=3)
     max_volume_voxels: int = Field(default=512**3, ge=1)
-    max_texture_texels: int = Field(default=64 * 1024 * 1024, ge=1, description="all image textures' texels together (each is 16 bytes on the device, plus a third for its mip levels)")
+    max_texture_texels: int = Field(
+        default=64 * 1024 * 1024,
+        ge=1,
+        description="all image textures' texels together (each is 16 bytes on the device, plus a third for its mip levels)",
+    )
     max_photons: int = Field(default=100_000_000, ge=1)
 
 

@@ -21,7 +21,7 @@ Mitsuba's one-sided BSDFs do.
 
 from __future__ import annotations
 
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
@@ -46,7 +46,7 @@ class BlinnPhong(ContractModel):
     two_sided: bool = True
 
     @model_validator(mode="after")
-    def _energy(self) -> "BlinnPhong":
+    def _energy(self) -> BlinnPhong:
         if not isinstance(self.kd, tuple):
             return self  # a texture is clamped to 1 - ks
         for i in range(3):
@@ -71,7 +71,7 @@ class Conductor(ContractModel):
     tint: Albedo = (1.0, 1.0, 1.0)
 
     @model_validator(mode="after")
-    def _positive_eta(self) -> "Conductor":
+    def _positive_eta(self) -> Conductor:
         if min(self.eta) <= 0.0:
             raise ValueError("eta: must be > 0 in every channel")
         return self
@@ -83,8 +83,6 @@ class Dielectric(ContractModel):
     tint: Albedo = Field(default=(1.0, 1.0, 1.0), description="scales reflection and transmission")
 
 
-Material = Annotated[
-    Union[Diffuse, BlinnPhong, Mirror, Conductor, Dielectric], Field(discriminator="type")
-]
+Material = Annotated[Diffuse | BlinnPhong | Mirror | Conductor | Dielectric, Field(discriminator="type")]
 
 MATERIAL_CODES = {"diffuse": 0, "blinn_phong": 1, "mirror": 2, "conductor": 3, "dielectric": 4}

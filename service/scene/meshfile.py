@@ -21,8 +21,8 @@ class MeshFileError(ValueError):
 
 @dataclass
 class MeshData:
-    vertices: np.ndarray        # (n, 3) float64
-    faces: np.ndarray           # (m, 3) int64
+    vertices: np.ndarray  # (n, 3) float64
+    faces: np.ndarray  # (m, 3) int64
     normals: np.ndarray | None  # (n, 3) float64 or None
     uvs: np.ndarray | None = None  # (n, 2) float64 or None
 

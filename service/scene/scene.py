@@ -22,8 +22,8 @@ from .integrator import Integrator, PathIntegrator
 from .lights import EnvironmentLight, Light, PointLight
 from .limits import DEFAULT_LIMITS, Limits, limits_of
 from .materials import Diffuse, Material
-from .textures import ImageTexture, Texture
 from .shapes import Mesh, Shape, Sphere
+from .textures import ImageTexture, Texture
 from .types import ContractModel
 from .volume import Volume
 
@@ -41,7 +41,7 @@ class Scene(ContractModel):
     volume: Volume | None = Field(default=None, description="a density grid (drawn by the volume integrator)")
 
     @model_validator(mode="after")
-    def _cross_checks(self, info: ValidationInfo) -> "Scene":
+    def _cross_checks(self, info: ValidationInfo) -> Scene:
         limits = limits_of(info)
         errors: list[tuple[tuple, str]] = []
         for i, shape in enumerate(self.shapes):

@@ -20,7 +20,7 @@ around.
 
 from __future__ import annotations
 
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 import numpy as np
 from pydantic import Discriminator, Field, Tag, ValidationInfo, model_validator
@@ -31,10 +31,9 @@ from .transforms import TransformStep, compose
 from .types import RGB, ContractModel, Sha256, Vec3, external_format
 
 
-
 class ShapeBase(ContractModel):
     material: Annotated[
-        Union[Annotated[str, Tag("name")], Annotated[Material, Tag("inline")]],
+        Annotated[str, Tag("name")] | Annotated[Material, Tag("inline")],
         Discriminator(lambda v: "name" if isinstance(v, str) else "inline"),
     ] = Field(default="default", description="material name or inline material")
     emission: RGB | None = Field(default=None, description="emitted radiance; makes the shape an area light")
@@ -61,7 +60,7 @@ class Mesh(ShapeBase):
     format: Literal["obj", "ply"] | None = Field(default=None, description="file format of `file` or `asset`")
 
     @model_validator(mode="after")
-    def _check(self, info: ValidationInfo) -> "Mesh":
+    def _check(self, info: ValidationInfo) -> Mesh:
         sources = [self.vertices is not None, self.file is not None, self.asset is not None]
         if sum(sources) != 1:
             raise ValueError("give exactly one of vertices+indices, file or asset")
@@ -73,16 +72,12 @@ class Mesh(ShapeBase):
             if len(self.vertices) < 3:
                 raise ValueError("vertices: a mesh needs at least 3 vertices")
             if len(self.vertices) > limits.max_inline_vertices:
-                raise ValueError(
-                    f"vertices: {len(self.vertices)} exceeds the limit max_inline_vertices={limits.max_inline_vertices}"
-                )
+                raise ValueError(f"vertices: {len(self.vertices)} exceeds the limit max_inline_vertices={limits.max_inline_vertices}")
             idx = np.asarray(self.indices, dtype=np.int64)
             bad = np.nonzero((idx < 0) | (idx >= len(self.vertices)))
             if bad[0].size:
                 t, c = int(bad[0][0]), int(bad[1][0])
-                raise ValueError(
-                    f"indices[{t}][{c}]: {int(idx[t, c])} is out of range (the mesh has {len(self.vertices)} vertices)"
-                )
+                raise ValueError(f"indices[{t}][{c}]: {int(idx[t, c])} is out of range (the mesh has {len(self.vertices)} vertices)")
             if self.normals is not None and len(self.normals) != len(self.vertices):
                 raise ValueError("normals: must have one entry per vertex")
             if self.uvs is not None:
@@ -104,7 +99,7 @@ class Sphere(ShapeBase):
     radius: float = Field(default=1.0, gt=0.0)
 
     @model_validator(mode="after")
-    def _uniform_scale(self) -> "Sphere":
+    def _uniform_scale(self) -> Sphere:
         m = self.matrix()[:3, :3]
         s = np.linalg.svd(m, compute_uv=False)
         if s.max() - s.min() > 1e-6 * s.max():
@@ -127,7 +122,7 @@ class Quad(ShapeBase):
     vertices: tuple[Vec3, Vec3, Vec3, Vec3] = Field(description="p0 p1 p2 p3, counter-clockwise about the normal")
 
     @model_validator(mode="after")
-    def _non_degenerate(self) -> "Quad":
+    def _non_degenerate(self) -> Quad:
         p = np.asarray(self.vertices, dtype=np.float64)
         n = np.cross(p[1] - p[0], p[2] - p[0]) + np.cross(p[2] - p[0], p[3] - p[0])
         if np.linalg.norm(n) < 1e-12:
@@ -141,11 +136,11 @@ class Box(ShapeBase):
     max: Vec3 = (1.0, 1.0, 1.0)
 
     @model_validator(mode="after")
-    def _ordered(self) -> "Box":
+    def _ordered(self) -> Box:
         for i, axis in enumerate("xyz"):
             if self.max[i] <= self.min[i]:
                 raise ValueError(f"max: {axis} must be greater than min {axis}")
         return self
 
 
-Shape = Annotated[Union[Mesh, Sphere, Rectangle, Quad, Box], Field(discriminator="type")]
+Shape = Annotated[Mesh | Sphere | Rectangle | Quad | Box, Field(discriminator="type")]

@@ -39,7 +39,7 @@ The sum of all image textures' texels is bounded by the limit
 
 from __future__ import annotations
 
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, Discriminator, Field, Tag, model_validator
 
@@ -53,13 +53,14 @@ class ImageTexture(ContractModel):
     file: str | None = Field(default=None, max_length=4096, description="image path, relative to the scene file")
     asset: Sha256 | None = Field(default=None, description="sha256 of an uploaded image asset")
     format: Literal["png", "jpg", "jpeg", "tif", "tiff", "exr"] | None = Field(
-        default=None, description="file format of `file` or `asset` (from the file name when omitted)")
+        default=None, description="file format of `file` or `asset` (from the file name when omitted)"
+    )
     colorspace: Literal["auto", "srgb", "linear"] = "auto"
     scale: tuple[Annotated[float, Field(gt=0.0, le=1.0e6)], Annotated[float, Field(gt=0.0, le=1.0e6)]] = (1.0, 1.0)
     filter: Literal["bilinear", "nearest"] = "bilinear"
 
     @model_validator(mode="after")
-    def _one_source(self) -> "ImageTexture":
+    def _one_source(self) -> ImageTexture:
         if (self.file is None) == (self.asset is None):
             raise ValueError("give exactly one of file or asset")
         self.format = external_format(self.file, self.asset, self.format, TEXTURE_FORMATS)  # type: ignore[assignment]
@@ -75,13 +76,12 @@ class CheckerTexture(ContractModel):
     filter: Literal["bilinear", "nearest"] = "nearest"
 
 
-Texture = Annotated[Union[ImageTexture, CheckerTexture], Field(discriminator="type")]
+Texture = Annotated[ImageTexture | CheckerTexture, Field(discriminator="type")]
+
 
 def _reflectance_kind(value) -> str:
     return "texture" if isinstance(value, (dict, BaseModel)) else "rgb"
 
 
-Reflectance = Annotated[
-    Union[Annotated[Albedo, Tag("rgb")], Annotated[Texture, Tag("texture")]], Discriminator(_reflectance_kind)
-]
+Reflectance = Annotated[Annotated[Albedo, Tag("rgb")] | Annotated[Texture, Tag("texture")], Discriminator(_reflectance_kind)]
 """An RGB reflectance in [0, 1] (or one number: grey), or a texture (an object)."""

@@ -15,7 +15,7 @@ perpendicular to the transformed surface.
 from __future__ import annotations
 
 import math
-from typing import Annotated, Union
+from typing import Annotated
 
 import numpy as np
 from pydantic import AfterValidator, BeforeValidator, Discriminator, Field, Tag
@@ -104,21 +104,19 @@ def _step_kind(value) -> str | None:
     if isinstance(value, dict):
         keys = [k for k in _STEP_KINDS if k in value]
         return keys[0] if len(keys) == 1 else None
-    for kind, cls in zip(_STEP_KINDS, (Translate, Scale, RotateX, RotateY, RotateZ, Matrix)):
+    for kind, cls in zip(_STEP_KINDS, (Translate, Scale, RotateX, RotateY, RotateZ, Matrix), strict=False):
         if isinstance(value, cls):
             return kind
     return None
 
 
 TransformStep = Annotated[
-    Union[
-        Annotated[Translate, Tag("translate")],
-        Annotated[Scale, Tag("scale")],
-        Annotated[RotateX, Tag("rotate_x")],
-        Annotated[RotateY, Tag("rotate_y")],
-        Annotated[RotateZ, Tag("rotate_z")],
-        Annotated[Matrix, Tag("matrix")],
-    ],
+    Annotated[Translate, Tag("translate")]
+    | Annotated[Scale, Tag("scale")]
+    | Annotated[RotateX, Tag("rotate_x")]
+    | Annotated[RotateY, Tag("rotate_y")]
+    | Annotated[RotateZ, Tag("rotate_z")]
+    | Annotated[Matrix, Tag("matrix")],
     Discriminator(
         _step_kind,
         custom_error_type="transform_step",

@@ -86,6 +86,7 @@ def external_format(file: str | None, asset: str | None, format: str | None, all
     """
     if format is not None:
         return format
+
     def either(names):
         return ", ".join(names[:-1]) + f" or {names[-1]}"
 

@@ -54,7 +54,7 @@ so a volume casts shadows on the surfaces; false lets the light through.
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 import numpy as np
 from pydantic import Discriminator, Field, Tag, ValidationInfo, model_validator
@@ -62,7 +62,6 @@ from pydantic import Discriminator, Field, Tag, ValidationInfo, model_validator
 from .limits import limits_of
 from .transforms import TransformStep, compose
 from .types import ContractModel, Sha256, Vec3, external_format
-
 
 # A ray may take at most this many steps through the bounds (diagonal / step):
 # a guard against a tiny step that would keep a worker on one tile for hours.
@@ -111,7 +110,7 @@ class PointsTransfer(ContractModel):
     )
 
     @model_validator(mode="after")
-    def _check(self) -> "PointsTransfer":
+    def _check(self) -> PointsTransfer:
         _increasing("points", [p[0] for p in self.points])
         for i, p in enumerate(self.points):
             if min(p[1:4]) < 0.0:
@@ -130,7 +129,7 @@ class ColormapTransfer(ContractModel):
     range: tuple[float, float] | None = Field(default=None, description="densities the colour map spans")
 
     @model_validator(mode="after")
-    def _check(self) -> "ColormapTransfer":
+    def _check(self) -> ColormapTransfer:
         _increasing("opacity", [p[0] for p in self.opacity])
         for i, p in enumerate(self.opacity):
             if not 0.0 <= p[1] <= 1.0:
@@ -163,7 +162,7 @@ def _transfer_kind(value) -> str | None:
 
 
 Transfer = Annotated[
-    Union[Annotated[PointsTransfer, Tag("point_list")], Annotated[ColormapTransfer, Tag("named_map")]],
+    Annotated[PointsTransfer, Tag("point_list")] | Annotated[ColormapTransfer, Tag("named_map")],
     Discriminator(
         _transfer_kind,
         custom_error_type="transfer_kind",
@@ -177,7 +176,7 @@ class Bounds(ContractModel):
     max: Vec3 = (1.0, 1.0, 1.0)
 
     @model_validator(mode="after")
-    def _ordered(self) -> "Bounds":
+    def _ordered(self) -> Bounds:
         for i, axis in enumerate("xyz"):
             if self.max[i] <= self.min[i]:
                 raise ValueError(f"max: {axis} must be greater than min {axis}")
@@ -211,7 +210,7 @@ class Volume(ContractModel):
     shadows: bool = Field(default=True, description="the volume's opacity shadows the opaque surfaces' light")
 
     @model_validator(mode="after")
-    def _check(self, info: ValidationInfo) -> "Volume":
+    def _check(self, info: ValidationInfo) -> Volume:
         if (self.file is None) == (self.asset is None):
             raise ValueError("give exactly one of file or asset")
         self.format = external_format(self.file, self.asset, self.format, ("npy", "raw", "nrrd"))  # type: ignore[assignment]

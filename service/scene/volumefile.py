@@ -86,9 +86,7 @@ def load_grid(data: bytes, volume: Volume, max_voxels: int | None = None) -> np.
         dt = np.dtype(volume.dtype).newbyteorder("<" if volume.byte_order == "little" else ">")
         expected = nx * ny * nz * dt.itemsize
         if len(data) != expected:
-            raise VolumeFileError(
-                f"the raw file has {len(data)} bytes; dims {nx}x{ny}x{nz} of {volume.dtype} need {expected}"
-            )
+            raise VolumeFileError(f"the raw file has {len(data)} bytes; dims {nx}x{ny}x{nz} of {volume.dtype} need {expected}")
         grid = np.frombuffer(data, dtype=dt).reshape(nz, ny, nx)
     elif volume.format == "npy":
         _, dtype, _, _ = _npy_header(data)

@@ -66,9 +66,9 @@ MAX_WIDE_DEPTH = 40
 
 @dataclass
 class BVH:
-    nodes: np.ndarray          # float32, NODE_FLOATS per wide node
-    prims: np.ndarray          # float32 leaf packets
-    root: int                  # child reference of the root (EMPTY_REF: nothing)
+    nodes: np.ndarray  # float32, NODE_FLOATS per wide node
+    prims: np.ndarray  # float32 leaf packets
+    root: int  # child reference of the root (EMPTY_REF: nothing)
     packet_width: int
     build_seconds: float
     stats: dict = field(default_factory=dict)

@@ -20,8 +20,7 @@ class DeviceIntegrator(Protocol):
         """Enqueue samples [sample0, sample0 + n_samples) of every pixel of the tile."""
 
 
-def make_integrator(device, scene, compiled, geometry_args: list, scene_args: list, assets=None,
-                    bounds=None) -> DeviceIntegrator:
+def make_integrator(device, scene, compiled, geometry_args: list, scene_args: list, assets=None, bounds=None) -> DeviceIntegrator:
     kind = scene.integrator.type
     if kind == "path":
         from .path import PathTracer

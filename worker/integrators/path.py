@@ -31,13 +31,22 @@ BUILD_OPTIONS = ("-cl-mad-enable",)
 LANES = 16
 LOCAL_SIZE = 8
 ROUNDS = 16
-PACKET_MAX_PRIMS = 512   # measured crossover: ~700-900 triangles of a terrain scene
+PACKET_MAX_PRIMS = 512  # measured crossover: ~700-900 triangles of a terrain scene
 
 
 class PathTracer:
-    def __init__(self, device: Device, scene: Scene, geometry_args: list, scene_args: list, camera: dict,
-                 n_prims: int | None = None, prelude: str = "", packet_mode: bool | None = None,
-                 lanes: int = 0):
+    def __init__(
+        self,
+        device: Device,
+        scene: Scene,
+        geometry_args: list,
+        scene_args: list,
+        camera: dict,
+        n_prims: int | None = None,
+        prelude: str = "",
+        packet_mode: bool | None = None,
+        lanes: int = 0,
+    ):
         """prelude, packet_mode and lanes are for tests and experiments: source text put
         before the kernel's, forcing the packet traversal on or off, another lane count."""
         import pyopencl as cl
@@ -45,8 +54,7 @@ class PathTracer:
         self.device = device
         self.scene = scene
         self.lanes = lanes or LANES
-        program = device.program(kernels.source("integrators/path.cl", f"#define LANES {self.lanes}\n{prelude}"),
-                                 BUILD_OPTIONS)
+        program = device.program(kernels.source("integrators/path.cl", f"#define LANES {self.lanes}\n{prelude}"), BUILD_OPTIONS)
         self.kernel = cl.Kernel(program, "path_trace")
         integ = scene.integrator
         film = scene.film
@@ -58,8 +66,12 @@ class PathTracer:
         self.fixed_args = [
             *geometry_args,
             *scene_args,
-            camera["origin"], camera["right"], camera["up"], camera["forward"],
-            np.int32(film.width), np.int32(film.height),
+            camera["origin"],
+            camera["right"],
+            camera["up"],
+            camera["forward"],
+            np.int32(film.width),
+            np.int32(film.height),
         ]
         self.settings_args = [
             np.uint32(integ.seed),
@@ -79,6 +91,10 @@ class PathTracer:
         items = -(-n // per_item)
         gsize = max(LOCAL_SIZE, -(-items // LOCAL_SIZE) * LOCAL_SIZE)
         self.launcher.launch(
-            self.device, n, (tile.x0, tile.y0, tile.width, tile.height, sample0, n_samples), out.args,
-            gsize, LOCAL_SIZE,
+            self.device,
+            n,
+            (tile.x0, tile.y0, tile.width, tile.height, sample0, n_samples),
+            out.args,
+            gsize,
+            LOCAL_SIZE,
         )

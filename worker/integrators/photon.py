@@ -72,11 +72,22 @@ class PhotonTracer:
         depth = integ.max_depth
         self._ensure(count, depth)
         self.kernel(
-            self.device.queue, (self.device.global_size(count),), (self.device.local_size,),
+            self.device.queue,
+            (self.device.global_size(count),),
+            (self.device.local_size,),
             *self.fixed_args,
-            np.uint32(integ.seed), np.uint32(pass_index), np.int32(photon0), np.int32(count),
-            np.float32(1.0 / integ.photons), np.int32(depth), np.int32(integ.rr_depth), np.int32(int(store_direct)),
-            self.pos, self.dir, self.power, self.count,
+            np.uint32(integ.seed),
+            np.uint32(pass_index),
+            np.int32(photon0),
+            np.int32(count),
+            np.float32(1.0 / integ.photons),
+            np.int32(depth),
+            np.int32(integ.rr_depth),
+            np.int32(int(store_direct)),
+            self.pos,
+            self.dir,
+            self.power,
+            self.count,
         )
         counts = np.empty(count, np.int32)
         pos = np.empty((count, depth, 4), np.float32)
@@ -97,8 +108,7 @@ class PhotonTracer:
 
 
 class PhotonGatherer:
-    def __init__(self, device: Device, scene: Scene, geometry_args: list, scene_args: list, camera: dict,
-                 bounds: np.ndarray):
+    def __init__(self, device: Device, scene: Scene, geometry_args: list, scene_args: list, camera: dict, bounds: np.ndarray):
         import pyopencl as cl
 
         self.device = device
@@ -107,9 +117,14 @@ class PhotonGatherer:
         self.kernel = cl.Kernel(program, "photon_gather")
         film = scene.film
         self.fixed_args = [
-            *geometry_args, *scene_args,
-            camera["origin"], camera["right"], camera["up"], camera["forward"],
-            np.int32(film.width), np.int32(film.height),
+            *geometry_args,
+            *scene_args,
+            camera["origin"],
+            camera["right"],
+            camera["up"],
+            camera["forward"],
+            np.int32(film.width),
+            np.int32(film.height),
         ]
         integ = scene.integrator
         self.r1 = integ.radius if integ.radius is not None else default_radius(bounds)
@@ -150,10 +165,23 @@ class PhotonGatherer:
         # Each pass draws its own camera samples: pass p takes sample indices [p spp, (p + 1) spp).
         s0 = self.pass_index * integ.spp + sample0
         self.kernel(
-            self.device.queue, (self.device.global_size(n),), (self.device.local_size,),
+            self.device.queue,
+            (self.device.global_size(n),),
+            (self.device.local_size,),
             *self.fixed_args,
-            i32(tile.x0), i32(tile.y0), i32(tile.width), i32(tile.height), i32(s0), i32(n_samples),
-            np.uint32(integ.seed), i32(integ.max_depth), i32(integ.direct_lighting == "nee"),
-            *self.grid_buffers, np.uint32(self.grid.mask), self.grid.grid_arg, np.float32(self.grid.r_max), i32(self.k),
+            i32(tile.x0),
+            i32(tile.y0),
+            i32(tile.width),
+            i32(tile.height),
+            i32(s0),
+            i32(n_samples),
+            np.uint32(integ.seed),
+            i32(integ.max_depth),
+            i32(integ.direct_lighting == "nee"),
+            *self.grid_buffers,
+            np.uint32(self.grid.mask),
+            self.grid.grid_arg,
+            np.float32(self.grid.r_max),
+            i32(self.k),
             *out.args,
         )

@@ -143,24 +143,40 @@ class VolumeCompositor:
         film = scene.film
         f32, i32 = np.float32, np.int32
         shade = vol.shading
-        shade_params = np.array(
-            [shade.ambient, shade.kd, shade.ks, shade.exponent] if shade else [0.0, 0.0, 0.0, 1.0], np.float32
-        )
+        shade_params = np.array([shade.ambient, shade.kd, shade.ks, shade.exponent] if shade else [0.0, 0.0, 0.0, 1.0], np.float32)
         self.fixed_args = [
             *geometry_args,
             *scene_args,
-            camera["origin"], camera["right"], camera["up"], camera["forward"],
-            i32(film.width), i32(film.height),
+            camera["origin"],
+            camera["right"],
+            camera["up"],
+            camera["forward"],
+            i32(film.width),
+            i32(film.height),
         ]
         self.settings_args = [
-            np.uint32(scene.integrator.seed), i32(1 if scene.integrator.jitter else 0),
-            self.grid_buf, np.array([nx, ny, nz, 0], np.int32),
-            self.w2v[0].copy(), self.w2v[1].copy(), self.w2v[2].copy(),
-            self.table_buf, i32(len(self.table)), f32(d0), f32((len(self.table) - 1) / (d1 - d0)),
-            f32(vol.density_scale), f32(vol.step), f32(1.0 / vol.reference_step), f32(vol.early_termination),
-            i32(1 if shade else 0), shade_params,
-            self.lights_buf, i32(len(scene.point_lights())),
-            self.occ_buf, np.array([bx, by, bz, 0], np.int32), i32(1 if skip_empty else 0),
+            np.uint32(scene.integrator.seed),
+            i32(1 if scene.integrator.jitter else 0),
+            self.grid_buf,
+            np.array([nx, ny, nz, 0], np.int32),
+            self.w2v[0].copy(),
+            self.w2v[1].copy(),
+            self.w2v[2].copy(),
+            self.table_buf,
+            i32(len(self.table)),
+            f32(d0),
+            f32((len(self.table) - 1) / (d1 - d0)),
+            f32(vol.density_scale),
+            f32(vol.step),
+            f32(1.0 / vol.reference_step),
+            f32(vol.early_termination),
+            i32(1 if shade else 0),
+            shade_params,
+            self.lights_buf,
+            i32(len(scene.point_lights())),
+            self.occ_buf,
+            np.array([bx, by, bz, 0], np.int32),
+            i32(1 if skip_empty else 0),
             i32(1 if vol.shadows else 0),
         ]
         self.launcher = KernelLauncher(self.kernel, self.fixed_args, 6, self.settings_args)
@@ -169,6 +185,4 @@ class VolumeCompositor:
         n = tile.pixels * n_samples
         if n > out.capacity:
             raise ValueError("sample pass larger than the sample buffers")
-        self.launcher.launch(
-            self.device, n, (tile.x0, tile.y0, tile.width, tile.height, sample0, n_samples), out.args
-        )
+        self.launcher.launch(self.device, n, (tile.x0, tile.y0, tile.width, tile.height, sample0, n_samples), out.args)

@@ -50,8 +50,13 @@ def open_session(request: Request, response: Response, farm: Farm = Depends(get_
         return Session(auth=False)
     value, expiry = make_session(s)
     response.set_cookie(
-        SESSION_COOKIE, value, max_age=int(s.session_seconds), path="/",
-        httponly=True, samesite="strict", secure=request.url.scheme == "https",
+        SESSION_COOKIE,
+        value,
+        max_age=int(s.session_seconds),
+        path="/",
+        httponly=True,
+        samesite="strict",
+        secure=request.url.scheme == "https",
     )
     response.headers["Cache-Control"] = "no-store"
     return Session(auth=True, expires_at=float(expiry))

@@ -16,7 +16,13 @@ router = APIRouter(prefix="/v1/jobs", tags=["events"], dependencies=[Depends(req
 @router.get(
     "/{job_id}/events",
     response_class=EventSourceResponse,
-    responses={200: {"content": {"text/event-stream": {}}, "description": "snapshot, state, stage, tile, photon, progress, takeover, error, blocklisted, retry"}, **error_responses(401, 404, 422, 503)},
+    responses={
+        200: {
+            "content": {"text/event-stream": {}},
+            "description": "snapshot, state, stage, tile, photon, progress, takeover, error, blocklisted, retry",
+        },
+        **error_responses(401, 404, 422, 503),
+    },
 )
 async def job_event_stream(
     request: Request,

@@ -24,7 +24,9 @@ def healthz() -> Health:
     return Health(status="ok")
 
 
-@router.get("/readyz", response_model=Health, dependencies=[Depends(require_reader)], responses={503: {"model": Health}, **error_responses(401)})
+@router.get(
+    "/readyz", response_model=Health, dependencies=[Depends(require_reader)], responses={503: {"model": Health}, **error_responses(401)}
+)
 def readyz(farm: Farm = Depends(get_farm)):
     try:
         redis_ok = farm.queue.ping()

@@ -23,8 +23,8 @@ from ...scene import Scene, SceneError, tile_grid, validate_scene
 from ...scene.meshfile import MeshFileError, load_mesh
 from ...scene.texturefile import TextureFileError, texture_size
 from ...scene.volumefile import grid_problem
-from ..uploads import read_body
 from ..deps import ApiError, Farm, client_identity, error_responses, get_farm, require_client, require_reader
+from ..uploads import read_body
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(require_client)])
 # What a worker reads to render (the scene) takes either token.
@@ -94,7 +94,7 @@ def _check_farm_scene(scene: Scene, farm: Farm) -> list[str]:
             if reason:
                 errors.append(f"{where}: {reason}")
             continue
-        index = int(where[len("shapes["):].split("]")[0])
+        index = int(where[len("shapes[") :].split("]")[0])
         fmt = scene.shapes[index].format or "obj"
         fact = _mesh_fact(farm, sha, fmt)
         if isinstance(fact, str):
@@ -141,7 +141,10 @@ async def submit_job(
     response: Response,
     priority: int = Query(default=DEFAULT_PRIORITY, ge=MIN_PRIORITY, le=MAX_PRIORITY, description="higher renders first"),
     client_token: str | None = Query(
-        default=None, min_length=1, max_length=128, pattern="^[A-Za-z0-9._:-]+$",
+        default=None,
+        min_length=1,
+        max_length=128,
+        pattern="^[A-Za-z0-9._:-]+$",
         description="idempotency key: a retried submit with the same token returns the first job",
     ),
     farm: Farm = Depends(get_farm),
@@ -244,7 +247,10 @@ def get_job(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Job:
 
 @reader_router.get(
     "/{job_id}/scene",
-    responses={200: {"content": {"application/json": {"schema": {"$ref": "#/components/schemas/Scene"}}}}, **error_responses(401, 404, 422)},
+    responses={
+        200: {"content": {"application/json": {"schema": {"$ref": "#/components/schemas/Scene"}}}},
+        **error_responses(401, 404, 422),
+    },
 )
 def get_scene(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Response:
     text = farm.storage.scene_text(job_id)

@@ -29,8 +29,8 @@ from starlette.concurrency import run_in_threadpool
 
 from ...jobs import TileState
 from ...protocol.photons import PhotonUploadError, check_photon_upload, concat_photon_lists, max_upload_bytes
-from ..uploads import fence_is_current, read_body
 from ..deps import ApiError, Farm, error_responses, get_farm, require_reader, require_worker
+from ..uploads import fence_is_current, read_body
 from .jobs import JobPath, _job_or_404
 from .results import UploadOutcome
 
@@ -85,8 +85,9 @@ async def put_photons(
     return await run_in_threadpool(_store, farm, integ, job_id, pass_index, chunk, fence, worker, seconds, body)
 
 
-def _store(farm: Farm, integ, job_id: str, pass_index: int, chunk: int, fence: int, worker: str, seconds: float,
-           data: bytes) -> UploadOutcome:
+def _store(
+    farm: Farm, integ, job_id: str, pass_index: int, chunk: int, fence: int, worker: str, seconds: float, data: bytes
+) -> UploadOutcome:
     task = pass_index * integ.photon_tasks + chunk
     if not fence_is_current(farm, job_id, task, fence, "photon", f"photon task {task}"):
         return UploadOutcome(status="duplicate", done=0, total=0)

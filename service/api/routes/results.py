@@ -17,8 +17,8 @@ from pydantic import BaseModel
 from ...jobs import JobState
 from ...protocol.tile_result import TileResult
 from ...scene.tiles import splat_region
-from ..uploads import fence_is_current, read_body
 from ..deps import ApiError, Farm, error_responses, get_farm, require_client, require_worker
+from ..uploads import fence_is_current, read_body
 from .jobs import JobPath, _job_or_404
 
 router = APIRouter(prefix="/v1/jobs", tags=["results"])
