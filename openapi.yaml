@@ -1346,9 +1346,11 @@ components:
         sha256:
           type: string
           title: Sha256
+          description: 'the asset''s content address: sha256 of its bytes, lowercase hex'
         size:
           type: integer
           title: Size
+          description: bytes
         created:
           type: boolean
           title: Created
@@ -1364,11 +1366,13 @@ components:
         detail:
           type: string
           title: Detail
+          description: what went wrong, in one line
         errors:
           items:
             type: string
           type: array
           title: Errors
+          description: one message per wrong field, each naming it
       type: object
       required:
       - detail
@@ -1379,20 +1383,24 @@ components:
         status:
           type: string
           title: Status
+          description: 'ok, or unavailable (readyz: Redis or the storage is not)'
         version:
           type: string
           title: Version
+          description: the clfarm version serving
           default: 0.1.0
         redis:
           anyOf:
           - type: boolean
           - type: 'null'
           title: Redis
+          description: 'readyz: Redis answered a ping'
         storage:
           anyOf:
           - type: boolean
           - type: 'null'
           title: Storage
+          description: 'readyz: the storage folder is writable'
       type: object
       required:
       - status
@@ -1402,36 +1410,47 @@ components:
         id:
           type: string
           title: Id
+          description: the job's id
         name:
           type: string
           title: Name
+          description: the scene's name
         state:
           $ref: '#/components/schemas/JobState'
+          description: queued, running, assembling, done; or failed, cancelled
         priority:
           type: integer
           title: Priority
+          description: '0 to 100: higher renders first'
         client_token:
           anyOf:
           - type: string
           - type: 'null'
           title: Client Token
+          description: the idempotency key it was submitted with
         scene_sha256:
           type: string
           title: Scene Sha256
+          description: sha256 of the scene's canonical JSON
         width:
           type: integer
           title: Width
+          description: film width, pixels
         height:
           type: integer
           title: Height
+          description: film height, pixels
         spp:
           type: integer
           title: Spp
+          description: samples per pixel
         tile_size:
           type: integer
           title: Tile Size
+          description: tile edge, pixels
         counts:
           $ref: '#/components/schemas/TileCounts'
+          description: tiles by state
         stage:
           anyOf:
           - $ref: '#/components/schemas/JobStage'
@@ -1446,36 +1465,43 @@ components:
         created_at:
           type: number
           title: Created At
+          description: when it was submitted, seconds since the epoch
         queued_at:
           anyOf:
           - type: number
           - type: 'null'
           title: Queued At
+          description: when it last entered queued, seconds since the epoch
         running_at:
           anyOf:
           - type: number
           - type: 'null'
           title: Running At
+          description: when it last entered running (a claim of the queued job), seconds since the epoch
         assembling_at:
           anyOf:
           - type: number
           - type: 'null'
           title: Assembling At
+          description: when its last task was done, seconds since the epoch
         done_at:
           anyOf:
           - type: number
           - type: 'null'
           title: Done At
+          description: when its image was written, seconds since the epoch
         failed_at:
           anyOf:
           - type: number
           - type: 'null'
           title: Failed At
+          description: when it failed, seconds since the epoch
         cancelled_at:
           anyOf:
           - type: number
           - type: 'null'
           title: Cancelled At
+          description: when it was cancelled, seconds since the epoch
         error:
           anyOf:
           - type: string
@@ -1507,6 +1533,7 @@ components:
             type: array
           - type: 'null'
           title: Tiles
+          description: every tile, by index (GET /v1/jobs/{id}; null in lists and other replies)
         photon_tasks:
           anyOf:
           - items:
@@ -1536,6 +1563,7 @@ components:
             $ref: '#/components/schemas/Job'
           type: array
           title: Jobs
+          description: this page of jobs, newest first
         next_cursor:
           anyOf:
           - type: integer
@@ -1568,22 +1596,27 @@ components:
         index:
           type: integer
           title: Index
+          description: 'tiles: row-major over the film window; photon tasks: pass * photon_tasks + chunk'
         state:
           $ref: '#/components/schemas/TileState'
+          description: waiting, queued, rendering, done; failed or cancelled with its job
         attempts:
           type: integer
           title: Attempts
+          description: claims by workers so far (a retry or a takeover claims again)
           default: 0
         worker:
           anyOf:
           - type: string
           - type: 'null'
           title: Worker
+          description: id of the worker that holds it or finished it
         error:
           anyOf:
           - type: string
           - type: 'null'
           title: Error
+          description: the last failure's message
         seconds:
           anyOf:
           - type: number
@@ -1595,11 +1628,13 @@ components:
           - type: number
           - type: 'null'
           title: Started At
+          description: when the latest claim began, seconds since the epoch
         finished_at:
           anyOf:
           - type: number
           - type: 'null'
           title: Finished At
+          description: when it was done or failed, seconds since the epoch
         progress:
           anyOf:
           - type: number
@@ -1609,9 +1644,11 @@ components:
         pass_index:
           type: integer
           title: Pass Index
+          description: the progressive pass it belongs to (0-based)
         chunk:
           type: integer
           title: Chunk
+          description: its chunk of the pass's photons (0-based, below photon_tasks)
       type: object
       required:
       - index
@@ -1641,11 +1678,14 @@ components:
         id:
           type: string
           title: Id
+          description: the job's id
         state:
           $ref: '#/components/schemas/JobState'
+          description: the job's state now
         tiles:
           type: integer
           title: Tiles
+          description: tiles the image is rendered in
         photon_tasks:
           type: integer
           title: Photon Tasks
@@ -1667,29 +1707,36 @@ components:
         total:
           type: integer
           title: Total
+          description: tasks of this kind in the job
         waiting:
           type: integer
           title: Waiting
+          description: waiting for the tasks they depend on (a photon job's gather tiles)
           default: 0
         queued:
           type: integer
           title: Queued
+          description: in the queue, not claimed
           default: 0
         rendering:
           type: integer
           title: Rendering
+          description: claimed by a worker
           default: 0
         done:
           type: integer
           title: Done
+          description: rendered and stored
           default: 0
         failed:
           type: integer
           title: Failed
+          description: out of attempts (the job failed)
           default: 0
         cancelled:
           type: integer
           title: Cancelled
+          description: dropped when the job was cancelled or failed
           default: 0
       type: object
       required:
@@ -1700,22 +1747,27 @@ components:
         index:
           type: integer
           title: Index
+          description: 'tiles: row-major over the film window; photon tasks: pass * photon_tasks + chunk'
         state:
           $ref: '#/components/schemas/TileState'
+          description: waiting, queued, rendering, done; failed or cancelled with its job
         attempts:
           type: integer
           title: Attempts
+          description: claims by workers so far (a retry or a takeover claims again)
           default: 0
         worker:
           anyOf:
           - type: string
           - type: 'null'
           title: Worker
+          description: id of the worker that holds it or finished it
         error:
           anyOf:
           - type: string
           - type: 'null'
           title: Error
+          description: the last failure's message
         seconds:
           anyOf:
           - type: number
@@ -1727,11 +1779,13 @@ components:
           - type: number
           - type: 'null'
           title: Started At
+          description: when the latest claim began, seconds since the epoch
         finished_at:
           anyOf:
           - type: number
           - type: 'null'
           title: Finished At
+          description: when it was done or failed, seconds since the epoch
         progress:
           anyOf:
           - type: number
@@ -1758,12 +1812,15 @@ components:
         status:
           type: string
           title: Status
+          description: 'ok: stored; finalize: stored, the last one (the job assembles); duplicate: stored before, ignored'
         done:
           type: integer
           title: Done
+          description: tasks of this kind done in the job (0 for a duplicate)
         total:
           type: integer
           title: Total
+          description: tasks of this kind in the job (0 for a duplicate)
       type: object
       required:
       - status
@@ -1775,35 +1832,43 @@ components:
         id:
           type: string
           title: Id
+          description: the worker's id
         host:
           type: string
           title: Host
+          description: host name of its machine
           default: ''
         pid:
           anyOf:
           - type: integer
           - type: 'null'
           title: Pid
+          description: its process id
         device:
           type: string
           title: Device
+          description: its OpenCL device
           default: ''
         compute_units:
           anyOf:
           - type: integer
           - type: 'null'
           title: Compute Units
+          description: the device's compute units
         alive:
           type: boolean
           title: Alive
+          description: its last heartbeat is less than one tile lease old
         last_seen:
           type: number
           title: Last Seen
+          description: its last heartbeat, seconds since the epoch
         started_at:
           anyOf:
           - type: number
           - type: 'null'
           title: Started At
+          description: when it started, seconds since the epoch
         job:
           anyOf:
           - type: string
@@ -1815,6 +1880,7 @@ components:
           - type: integer
           - type: 'null'
           title: Tile
+          description: index of the tile being rendered
         photon_task:
           anyOf:
           - type: integer
@@ -1824,10 +1890,12 @@ components:
         tiles_done:
           type: integer
           title: Tiles Done
+          description: tiles it rendered and stored
           default: 0
         tiles_failed:
           type: integer
           title: Tiles Failed
+          description: tasks (tiles or photon tasks) that failed on it
           default: 0
         scenes_built:
           type: integer
@@ -1846,6 +1914,7 @@ components:
         type:
           const: blinn_phong
           default: blinn_phong
+          description: '`blinn_phong`: energy-normalised Blinn-Phong'
           title: Type
           type: string
         kd:
@@ -1876,7 +1945,7 @@ components:
           - 0.04
           - 0.04
           - 0.04
-          description: specular reflectance
+          description: specular reflectance, linear RGB; kd + ks <= 1 per channel
           maxItems: 3
           minItems: 3
           prefixItems:
@@ -1894,6 +1963,7 @@ components:
           type: number
         two_sided:
           default: true
+          description: 'shade the back face as the front; false: the back face is black'
           title: Two Sided
           type: boolean
       title: BlinnPhong
@@ -1906,6 +1976,7 @@ components:
           - -1.0
           - -1.0
           - -1.0
+          description: the corner with the smallest coordinates, object space (world units)
           maxItems: 3
           minItems: 3
           prefixItems:
@@ -1919,6 +1990,7 @@ components:
           - 1.0
           - 1.0
           - 1.0
+          description: the corner with the largest coordinates, object space (world units)
           maxItems: 3
           minItems: 3
           prefixItems:
@@ -1963,14 +2035,17 @@ components:
             type: array
           - type: 'null'
           default: null
-          description: emitted radiance; makes the shape an area light
+          description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
+            makes the shape an area light
           title: Emission
         emission_two_sided:
           default: false
+          description: 'emit from both sides; false: from the front side only'
           title: Emission Two Sided
           type: boolean
         flip_normals:
           default: false
+          description: turn the front side (the normal, and the side that emits) around
           title: Flip Normals
           type: boolean
         transform:
@@ -1986,7 +2061,7 @@ components:
             type: array
           - type: 'null'
           default: null
-          description: steps applied in order
+          description: object-to-world steps, applied in the order written
           title: Transform
         name:
           anyOf:
@@ -1994,10 +2069,12 @@ components:
             type: string
           - type: 'null'
           default: null
+          description: a label for people; the renderer ignores it
           title: Name
         type:
           const: box
           default: box
+          description: '`box`: an axis-aligned box with outward normals, then `transform`'
           title: Type
           type: string
         min:
@@ -2005,6 +2082,7 @@ components:
           - -1.0
           - -1.0
           - -1.0
+          description: the corner with the smallest coordinates, object space (world units)
           maxItems: 3
           minItems: 3
           prefixItems:
@@ -2018,6 +2096,7 @@ components:
           - 1.0
           - 1.0
           - 1.0
+          description: the corner with the largest coordinates, object space (world units)
           maxItems: 3
           minItems: 3
           prefixItems:
@@ -2034,10 +2113,12 @@ components:
         type:
           const: box
           default: box
+          description: '`box`: weight 1 within the radius'
           title: Type
           type: string
         radius:
           default: 0.5
+          description: 'half-width in pixels (0.5: a sample counts for the pixel it falls in only)'
           exclusiveMinimum: 0.0
           maximum: 16.0
           title: Radius
@@ -2048,7 +2129,7 @@ components:
       additionalProperties: false
       properties:
         eye:
-          description: camera position in world space
+          description: camera position in world space (world units)
           maxItems: 3
           minItems: 3
           prefixItems:
@@ -2058,7 +2139,7 @@ components:
           title: Eye
           type: array
         target:
-          description: point the camera looks at
+          description: point the camera looks at (world units); must differ from `eye`
           maxItems: 3
           minItems: 3
           prefixItems:
@@ -2072,7 +2153,8 @@ components:
           - 0.0
           - 1.0
           - 0.0
-          description: world-space up direction
+          description: 'world-space up direction: image up is its part perpendicular to `target - eye` (any length, not parallel
+            to the viewing direction)'
           maxItems: 3
           minItems: 3
           prefixItems:
@@ -2082,20 +2164,21 @@ components:
           title: Up
           type: array
         fov:
-          description: vertical field of view in degrees
+          description: vertical field of view in degrees, from the top to the bottom edge of the film; the horizontal one
+            follows from width / height
           exclusiveMaximum: 180.0
           exclusiveMinimum: 0.0
           title: Fov
           type: number
         near:
           default: 0.001
-          description: near clip distance (projection matrix only)
+          description: near clip distance (world units) of the EXR's `worldToNDC` matrix only; rays are not clipped
           exclusiveMinimum: 0.0
           title: Near
           type: number
         far:
           default: 10000.0
-          description: far clip distance (projection matrix only)
+          description: far clip distance (world units) of the EXR's `worldToNDC` matrix only; rays are not clipped
           exclusiveMinimum: 0.0
           title: Far
           type: number
@@ -2111,6 +2194,7 @@ components:
         type:
           const: checkerboard
           default: checkerboard
+          description: '`checkerboard`: two alternating colours'
           title: Type
           type: string
         color0:
@@ -2118,6 +2202,7 @@ components:
           - 0.8
           - 0.8
           - 0.8
+          description: linear-RGB reflectance of the square at (0, 0) and every other one
           maxItems: 3
           minItems: 3
           prefixItems:
@@ -2131,6 +2216,7 @@ components:
           - 0.2
           - 0.2
           - 0.2
+          description: linear-RGB reflectance of the other squares
           maxItems: 3
           minItems: 3
           prefixItems:
@@ -2143,6 +2229,7 @@ components:
           default:
           - 8
           - 8
+          description: '(nu, nv): squares across the unit (u, v) square'
           maxItems: 2
           minItems: 2
           prefixItems:
@@ -2158,6 +2245,7 @@ components:
           default:
           - 1.0
           - 1.0
+          description: '(su, sv): the lookup is at (su·u, sv·v), repeating outside [0, 1)'
           maxItems: 2
           minItems: 2
           prefixItems:
@@ -2171,6 +2259,7 @@ components:
           type: array
         filter:
           default: nearest
+          description: 'nearest: sharp squares; bilinear: mipmapped over the pixel''s footprint'
           enum:
           - bilinear
           - nearest
@@ -2182,6 +2271,7 @@ components:
       additionalProperties: false
       properties:
         colormap:
+          description: 'named colour map: its sRGB stops, converted to linear RGB, spread over `range`'
           enum:
           - gray
           - viridis
@@ -2227,6 +2317,7 @@ components:
         type:
           const: conductor
           default: conductor
+          description: '`conductor`: a smooth metal (Fresnel reflectance)'
           title: Type
           type: string
         eta:
@@ -2234,7 +2325,7 @@ components:
           - 0.143119
           - 0.374957
           - 1.44248
-          description: real part of the complex index
+          description: real part of the complex index of refraction, per RGB channel
           maxItems: 3
           minItems: 3
           prefixItems:
@@ -2248,7 +2339,7 @@ components:
           - 3.98316
           - 2.38572
           - 1.60322
-          description: imaginary part (absorption)
+          description: imaginary part (absorption) of the complex index, per RGB channel
           maxItems: 3
           minItems: 3
           prefixItems:
@@ -2262,6 +2353,7 @@ components:
           - 1.0
           - 1.0
           - 1.0
+          description: linear-RGB factor on the Fresnel reflectance
           maxItems: 3
           minItems: 3
           prefixItems:
@@ -2277,18 +2369,22 @@ components:
       description: A pixel rectangle [x0, x1) × [y0, y1) of the film; only it is rendered and stored.
       properties:
         x0:
+          description: first column rendered, in pixels from the left edge
           minimum: 0
           title: X0
           type: integer
         y0:
+          description: first row rendered, in pixels from the top edge
           minimum: 0
           title: Y0
           type: integer
         x1:
+          description: the column after the last one rendered (exclusive; at most width)
           exclusiveMinimum: 0
           title: X1
           type: integer
         y1:
+          description: the row after the last one rendered (exclusive; at most height)
           exclusiveMinimum: 0
           title: Y1
           type: integer
@@ -2305,6 +2401,7 @@ components:
         type:
           const: dielectric
           default: dielectric
+          description: '`dielectric`: smooth glass (Fresnel reflection and Snell refraction)'
           title: Type
           type: string
         ior:
@@ -2336,6 +2433,7 @@ components:
         type:
           const: diffuse
           default: diffuse
+          description: '`diffuse`: Lambertian, f = ρ/π'
           title: Type
           type: string
         reflectance:
@@ -2363,6 +2461,7 @@ components:
           title: Reflectance
         two_sided:
           default: true
+          description: 'shade the back face as the front; false: the back face is black'
           title: Two Sided
           type: boolean
       title: Diffuse
@@ -2373,10 +2472,12 @@ components:
         type:
           const: environment
           default: environment
+          description: '`environment`: light from every direction'
           title: Type
           type: string
         radiance:
-          description: constant radiance arriving from every direction
+          description: constant radiance in W·sr⁻¹·m⁻², linear RGB, arriving from every direction (seen by every ray that
+            leaves the scene)
           maxItems: 3
           minItems: 3
           prefixItems:
@@ -2393,23 +2494,24 @@ components:
       additionalProperties: false
       properties:
         width:
-          description: pixels
+          description: image width in pixels
           minimum: 1
           title: Width
           type: integer
         height:
-          description: pixels
+          description: image height in pixels
           minimum: 1
           title: Height
           type: integer
         tile_size:
           default: 32
-          description: tile edge in pixels
+          description: edge in pixels of the square tiles (one farm task each); the last column and row of tiles may be narrower
           maximum: 1024
           minimum: 4
           title: Tile Size
           type: integer
         filter:
+          description: the pixel reconstruction filter (sizes in pixels)
           discriminator:
             mapping:
               box: '#/components/schemas/BoxFilter'
@@ -2428,7 +2530,7 @@ components:
           - $ref: '#/components/schemas/Crop'
           - type: 'null'
           default: null
-          description: render only this pixel rectangle
+          description: render and store only this pixel rectangle (the EXR's data window)
         half:
           default: false
           description: store the EXR colour channels as half floats
@@ -2445,6 +2547,7 @@ components:
         type:
           const: gaussian
           default: gaussian
+          description: '`gaussian`: a Gaussian shifted down to reach 0 at the radius'
           title: Type
           type: string
         sigma:
@@ -2456,6 +2559,7 @@ components:
           type: number
         radius:
           default: 2.0
+          description: half-width in pixels, where the Gaussian is cut off
           exclusiveMinimum: 0.0
           maximum: 16.0
           title: Radius
@@ -2468,6 +2572,7 @@ components:
         type:
           const: image
           default: image
+          description: '`image`: an image file (PNG, JPEG, TIFF or OpenEXR)'
           title: Type
           type: string
         file:
@@ -2501,6 +2606,7 @@ components:
           title: Format
         colorspace:
           default: auto
+          description: 'auto: 8- and 16-bit integer images are sRGB, float images (EXR) linear RGB; srgb or linear force one'
           enum:
           - auto
           - srgb
@@ -2511,6 +2617,7 @@ components:
           default:
           - 1.0
           - 1.0
+          description: '(su, sv): the lookup is at (su·u, sv·v), repeating outside [0, 1)'
           maxItems: 2
           minItems: 2
           prefixItems:
@@ -2524,6 +2631,7 @@ components:
           type: array
         filter:
           default: bilinear
+          description: 'bilinear: mipmapped over the pixel''s footprint; nearest: the nearest texel, never averaged'
           enum:
           - bilinear
           - nearest
@@ -2611,14 +2719,17 @@ components:
             type: array
           - type: 'null'
           default: null
-          description: emitted radiance; makes the shape an area light
+          description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
+            makes the shape an area light
           title: Emission
         emission_two_sided:
           default: false
+          description: 'emit from both sides; false: from the front side only'
           title: Emission Two Sided
           type: boolean
         flip_normals:
           default: false
+          description: turn the front side (the normal, and the side that emits) around
           title: Flip Normals
           type: boolean
         transform:
@@ -2634,7 +2745,7 @@ components:
             type: array
           - type: 'null'
           default: null
-          description: steps applied in order
+          description: object-to-world steps, applied in the order written
           title: Transform
         name:
           anyOf:
@@ -2642,10 +2753,12 @@ components:
             type: string
           - type: 'null'
           default: null
+          description: a label for people; the renderer ignores it
           title: Name
         type:
           const: mesh
           default: mesh
+          description: '`mesh`: triangles, inline or from an OBJ or PLY file'
           title: Type
           type: string
         vertices:
@@ -2661,6 +2774,7 @@ components:
             type: array
           - type: 'null'
           default: null
+          description: inline vertex positions, object space (world units)
           title: Vertices
         indices:
           anyOf:
@@ -2675,6 +2789,7 @@ components:
             type: array
           - type: 'null'
           default: null
+          description: 'inline triangles: 0-based indices into `vertices`, counter-clockwise about the front normal'
           title: Indices
         normals:
           anyOf:
@@ -2738,6 +2853,7 @@ components:
         type:
           const: mirror
           default: mirror
+          description: '`mirror`: ideal specular reflection'
           title: Type
           type: string
         reflectance:
@@ -2745,6 +2861,7 @@ components:
           - 1.0
           - 1.0
           - 1.0
+          description: linear-RGB factor on the reflected light
           maxItems: 3
           minItems: 3
           prefixItems:
@@ -2761,10 +2878,12 @@ components:
         type:
           const: mitchell
           default: mitchell
+          description: '`mitchell`: the Mitchell-Netravali cubic (negative lobes)'
           title: Type
           type: string
         radius:
           default: 2.0
+          description: 'half-width in pixels: the cubic''s [-2, 2] is stretched onto it'
           exclusiveMinimum: 0.0
           maximum: 16.0
           title: Radius
@@ -2790,13 +2909,13 @@ components:
       properties:
         spp:
           default: 16
-          description: samples per pixel
+          description: 'samples per pixel (photon mapping: per pass)'
           minimum: 1
           title: Spp
           type: integer
         seed:
           default: 0
-          description: keys the random numbers of the job
+          description: 'keys the random numbers of the job: another seed, another (independent) noise pattern'
           maximum: 4294967295
           minimum: 0
           title: Seed
@@ -2804,6 +2923,7 @@ components:
         type:
           const: path
           default: path
+          description: '`path`: unidirectional path tracing'
           title: Type
           type: string
         sampler:
@@ -2847,13 +2967,13 @@ components:
       properties:
         spp:
           default: 16
-          description: samples per pixel
+          description: 'samples per pixel (photon mapping: per pass)'
           minimum: 1
           title: Spp
           type: integer
         seed:
           default: 0
-          description: keys the random numbers of the job
+          description: 'keys the random numbers of the job: another seed, another (independent) noise pattern'
           maximum: 4294967295
           minimum: 0
           title: Seed
@@ -2861,6 +2981,7 @@ components:
         type:
           const: photon
           default: photon
+          description: '`photon`: (progressive) photon mapping'
           title: Type
           type: string
         photons:
@@ -2885,7 +3006,7 @@ components:
           type: integer
         alpha:
           default: 0.7
-          description: progressive radius reduction
+          description: 'progressive radius reduction: r_{i+1}^2 = r_i^2 (i + alpha) / (i + 1)'
           exclusiveMaximum: 1.0
           exclusiveMinimum: 0.0
           title: Alpha
@@ -2913,6 +3034,7 @@ components:
           type: integer
         rr_depth:
           default: 3
+          description: photon bounces before Russian roulette starts
           minimum: 1
           title: Rr Depth
           type: integer
@@ -2933,9 +3055,11 @@ components:
         type:
           const: point
           default: point
+          description: '`point`: an isotropic point source'
           title: Type
           type: string
         position:
+          description: position in world space (world units)
           maxItems: 3
           minItems: 3
           prefixItems:
@@ -2945,7 +3069,7 @@ components:
           title: Position
           type: array
         intensity:
-          description: radiant intensity, W/sr
+          description: 'radiant intensity in W·sr⁻¹, linear RGB: irradiance I·cos θ / d² at distance d'
           maxItems: 3
           minItems: 3
           prefixItems:
@@ -3015,14 +3139,17 @@ components:
             type: array
           - type: 'null'
           default: null
-          description: emitted radiance; makes the shape an area light
+          description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
+            makes the shape an area light
           title: Emission
         emission_two_sided:
           default: false
+          description: 'emit from both sides; false: from the front side only'
           title: Emission Two Sided
           type: boolean
         flip_normals:
           default: false
+          description: turn the front side (the normal, and the side that emits) around
           title: Flip Normals
           type: boolean
         transform:
@@ -3038,7 +3165,7 @@ components:
             type: array
           - type: 'null'
           default: null
-          description: steps applied in order
+          description: object-to-world steps, applied in the order written
           title: Transform
         name:
           anyOf:
@@ -3046,10 +3173,12 @@ components:
             type: string
           - type: 'null'
           default: null
+          description: a label for people; the renderer ignores it
           title: Name
         type:
           const: quad
           default: quad
+          description: '`quad`: a planar quadrilateral of four corners'
           title: Type
           type: string
         vertices:
@@ -3125,14 +3254,17 @@ components:
             type: array
           - type: 'null'
           default: null
-          description: emitted radiance; makes the shape an area light
+          description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
+            makes the shape an area light
           title: Emission
         emission_two_sided:
           default: false
+          description: 'emit from both sides; false: from the front side only'
           title: Emission Two Sided
           type: boolean
         flip_normals:
           default: false
+          description: turn the front side (the normal, and the side that emits) around
           title: Flip Normals
           type: boolean
         transform:
@@ -3148,7 +3280,7 @@ components:
             type: array
           - type: 'null'
           default: null
-          description: steps applied in order
+          description: object-to-world steps, applied in the order written
           title: Transform
         name:
           anyOf:
@@ -3156,10 +3288,12 @@ components:
             type: string
           - type: 'null'
           default: null
+          description: a label for people; the renderer ignores it
           title: Name
         type:
           const: rectangle
           default: rectangle
+          description: '`rectangle`: the square [-1, 1]² in the z = 0 plane, normal +z, placed by `transform`'
           title: Type
           type: string
       title: Rectangle
@@ -3248,14 +3382,17 @@ components:
             type: array
           - type: 'null'
           default: null
-          description: emitted radiance; makes the shape an area light
+          description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
+            makes the shape an area light
           title: Emission
         emission_two_sided:
           default: false
+          description: 'emit from both sides; false: from the front side only'
           title: Emission Two Sided
           type: boolean
         flip_normals:
           default: false
+          description: turn the front side (the normal, and the side that emits) around
           title: Flip Normals
           type: boolean
         transform:
@@ -3271,7 +3408,7 @@ components:
             type: array
           - type: 'null'
           default: null
-          description: steps applied in order
+          description: object-to-world steps, applied in the order written
           title: Transform
         name:
           anyOf:
@@ -3279,10 +3416,12 @@ components:
             type: string
           - type: 'null'
           default: null
+          description: a label for people; the renderer ignores it
           title: Name
         type:
           const: sphere
           default: sphere
+          description: '`sphere`: an analytic sphere'
           title: Type
           type: string
         center:
@@ -3290,6 +3429,7 @@ components:
           - 0.0
           - 0.0
           - 0.0
+          description: centre in object space (world units), before `transform`
           maxItems: 3
           minItems: 3
           prefixItems:
@@ -3300,6 +3440,7 @@ components:
           type: array
         radius:
           default: 1.0
+          description: radius in object space (world units); `transform` may scale it uniformly
           exclusiveMinimum: 0.0
           title: Radius
           type: number
@@ -3311,10 +3452,12 @@ components:
         type:
           const: tent
           default: tent
+          description: '`tent`: weight falling linearly from 1 at the sample to 0 at the radius'
           title: Type
           type: string
         radius:
           default: 1.0
+          description: half-width in pixels
           exclusiveMinimum: 0.0
           maximum: 16.0
           title: Radius
@@ -3325,6 +3468,7 @@ components:
       additionalProperties: false
       properties:
         translate:
+          description: offset added to every point (world units)
           maxItems: 3
           minItems: 3
           prefixItems:
@@ -3419,9 +3563,10 @@ components:
             type: array
           - type: 'null'
           default: null
-          description: steps applied in order
+          description: object-to-world steps, applied in the order written
           title: Transform
         transfer:
+          description: 'density to colour and opacity: control `points`, or a named `colormap` with `opacity` points'
           oneOf:
           - $ref: '#/components/schemas/PointsTransfer'
           - $ref: '#/components/schemas/ColormapTransfer'
@@ -3471,13 +3616,13 @@ components:
       properties:
         spp:
           default: 16
-          description: samples per pixel
+          description: 'samples per pixel (photon mapping: per pass)'
           minimum: 1
           title: Spp
           type: integer
         seed:
           default: 0
-          description: keys the random numbers of the job
+          description: 'keys the random numbers of the job: another seed, another (independent) noise pattern'
           maximum: 4294967295
           minimum: 0
           title: Seed
@@ -3485,6 +3630,7 @@ components:
         type:
           const: volume
           default: volume
+          description: '`volume`: composites the scene''s `volume` front to back'
           title: Type
           type: string
         jitter:
@@ -3529,14 +3675,19 @@ components:
       properties:
         name:
           default: untitled
+          description: 'a label for people: the job''s `name` and the EXR''s `clfarm:scene_name`'
           maxLength: 200
           title: Name
           type: string
         camera:
           $ref: '#/components/schemas/Camera'
+          description: 'the pinhole camera: its position, where it looks, its vertical field of view'
         film:
           $ref: '#/components/schemas/Film'
+          description: 'the image: its size in pixels, its tiles, the reconstruction filter, a crop, the EXR precision'
         integrator:
+          description: 'how the image is computed: `path` (path tracing), `photon` (photon mapping) or `volume` (the density
+            grid)'
           discriminator:
             mapping:
               path: '#/components/schemas/PathIntegrator'
@@ -3564,9 +3715,12 @@ components:
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
+          description: named materials that shapes refer to by name; `default`, unless defined here, is a diffuse of reflectance
+            0.5
           title: Materials
           type: object
         shapes:
+          description: the geometry; a shape with `emission` is also an area light
           items:
             discriminator:
               mapping:
@@ -3585,6 +3739,7 @@ components:
           title: Shapes
           type: array
         lights:
+          description: 'lights that are not shapes: point lights and at most one environment light'
           items:
             discriminator:
               mapping:

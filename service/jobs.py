@@ -61,63 +61,67 @@ class JobStage(str, Enum):
 
 
 class TileInfo(BaseModel):
-    index: int
-    state: TileState
-    attempts: int = 0
-    worker: str | None = None
-    error: str | None = None
+    index: int = Field(description="tiles: row-major over the film window; photon tasks: pass * photon_tasks + chunk")
+    state: TileState = Field(description="waiting, queued, rendering, done; failed or cancelled with its job")
+    attempts: int = Field(default=0, description="claims by workers so far (a retry or a takeover claims again)")
+    worker: str | None = Field(default=None, description="id of the worker that holds it or finished it")
+    error: str | None = Field(default=None, description="the last failure's message")
     seconds: float | None = Field(default=None, description="render time on the worker")
-    started_at: float | None = None
-    finished_at: float | None = None
+    started_at: float | None = Field(default=None, description="when the latest claim began, seconds since the epoch")
+    finished_at: float | None = Field(default=None, description="when it was done or failed, seconds since the epoch")
     progress: float | None = Field(default=None, description="fraction of the samples done, while rendering")
 
 
 class PhotonTaskInfo(TileInfo):
     """A photon task: photons [first, first + count) of pass ``pass_index``, the ``chunk``-th of the pass."""
 
-    pass_index: int
-    chunk: int
+    pass_index: int = Field(description="the progressive pass it belongs to (0-based)")
+    chunk: int = Field(description="its chunk of the pass's photons (0-based, below photon_tasks)")
 
 
 class TileCounts(BaseModel):
-    total: int
-    waiting: int = 0
-    queued: int = 0
-    rendering: int = 0
-    done: int = 0
-    failed: int = 0
-    cancelled: int = 0
+    total: int = Field(description="tasks of this kind in the job")
+    waiting: int = Field(default=0, description="waiting for the tasks they depend on (a photon job's gather tiles)")
+    queued: int = Field(default=0, description="in the queue, not claimed")
+    rendering: int = Field(default=0, description="claimed by a worker")
+    done: int = Field(default=0, description="rendered and stored")
+    failed: int = Field(default=0, description="out of attempts (the job failed)")
+    cancelled: int = Field(default=0, description="dropped when the job was cancelled or failed")
 
 
 class Job(BaseModel):
-    id: str
-    name: str
-    state: JobState
-    priority: int
-    client_token: str | None = None
-    scene_sha256: str
-    width: int
-    height: int
-    spp: int
-    tile_size: int
-    counts: TileCounts
+    id: str = Field(description="the job's id")
+    name: str = Field(description="the scene's name")
+    state: JobState = Field(description="queued, running, assembling, done; or failed, cancelled")
+    priority: int = Field(description=f"{MIN_PRIORITY} to {MAX_PRIORITY}: higher renders first")
+    client_token: str | None = Field(default=None, description="the idempotency key it was submitted with")
+    scene_sha256: str = Field(description="sha256 of the scene's canonical JSON")
+    width: int = Field(description="film width, pixels")
+    height: int = Field(description="film height, pixels")
+    spp: int = Field(description="samples per pixel")
+    tile_size: int = Field(description="tile edge, pixels")
+    counts: TileCounts = Field(description="tiles by state")
     stage: JobStage | None = Field(
         default=None,
         description="photons: the photon pass runs and the gather tiles wait; gather: the tiles of a photon job; tiles: any other job",
     )
     photon_counts: TileCounts | None = Field(default=None, description="photon tasks by state (photon jobs only)")
-    created_at: float
-    queued_at: float | None = None
-    running_at: float | None = None
-    assembling_at: float | None = None
-    done_at: float | None = None
-    failed_at: float | None = None
-    cancelled_at: float | None = None
+    created_at: float = Field(description="when it was submitted, seconds since the epoch")
+    queued_at: float | None = Field(default=None, description="when it last entered queued, seconds since the epoch")
+    running_at: float | None = Field(
+        default=None, description="when it last entered running (a claim of the queued job), seconds since the epoch"
+    )
+    assembling_at: float | None = Field(default=None, description="when its last task was done, seconds since the epoch")
+    done_at: float | None = Field(default=None, description="when its image was written, seconds since the epoch")
+    failed_at: float | None = Field(default=None, description="when it failed, seconds since the epoch")
+    cancelled_at: float | None = Field(default=None, description="when it was cancelled, seconds since the epoch")
     error: str | None = Field(default=None, description="why the job failed")
     log: list[str] = Field(default_factory=list, description="worker log lines sent with tile failures")
     blocklist: list[str] = Field(default_factory=list, description="workers barred from this job after repeated failures")
     render_seconds: float | None = Field(default=None, description="wall time from the first claim to the final image")
-    tiles: list[TileInfo] | None = None
+    tiles: list[TileInfo] | None = Field(
+        default=None, description="every tile, by index (GET /v1/jobs/{id}; null in lists and other replies)"
+    )
     photon_tasks: list[PhotonTaskInfo] | None = Field(
         default=None, description="photon jobs: passes x photon_tasks tasks, pass-major (task = pass * photon_tasks + chunk)"
     )
@@ -128,43 +132,43 @@ class Job(BaseModel):
 
 
 class JobList(BaseModel):
-    jobs: list[Job]
+    jobs: list[Job] = Field(description="this page of jobs, newest first")
     next_cursor: int | None = Field(default=None, description="pass as `cursor` for the next page; null on the last page")
 
 
 class SubmitResult(BaseModel):
-    id: str
-    state: JobState
-    tiles: int
+    id: str = Field(description="the job's id")
+    state: JobState = Field(description="the job's state now")
+    tiles: int = Field(description="tiles the image is rendered in")
     photon_tasks: int = Field(default=0, description="photon tasks that run before the tiles (photon jobs)")
     created: bool = Field(description="false when the client token named a job submitted before")
 
 
 class WorkerInfo(BaseModel):
-    id: str
-    host: str = ""
-    pid: int | None = None
-    device: str = ""
-    compute_units: int | None = None
-    alive: bool
-    last_seen: float
-    started_at: float | None = None
+    id: str = Field(description="the worker's id")
+    host: str = Field(default="", description="host name of its machine")
+    pid: int | None = Field(default=None, description="its process id")
+    device: str = Field(default="", description="its OpenCL device")
+    compute_units: int | None = Field(default=None, description="the device's compute units")
+    alive: bool = Field(description="its last heartbeat is less than one tile lease old")
+    last_seen: float = Field(description="its last heartbeat, seconds since the epoch")
+    started_at: float | None = Field(default=None, description="when it started, seconds since the epoch")
     job: str | None = Field(default=None, description="job of the tile being rendered")
-    tile: int | None = None
+    tile: int | None = Field(default=None, description="index of the tile being rendered")
     photon_task: int | None = Field(default=None, description="photon task being traced (photon-mapping jobs)")
-    tiles_done: int = 0
-    tiles_failed: int = 0
+    tiles_done: int = Field(default=0, description="tiles it rendered and stored")
+    tiles_failed: int = Field(default=0, description="tasks (tiles or photon tasks) that failed on it")
     scenes_built: int = Field(default=0, description="scenes parsed and uploaded (one per job while it stays cached)")
 
 
 class AssetInfo(BaseModel):
-    sha256: str
-    size: int
+    sha256: str = Field(description="the asset's content address: sha256 of its bytes, lowercase hex")
+    size: int = Field(description="bytes")
     created: bool = Field(default=True, description="false when the asset was already stored")
 
 
 class ErrorBody(BaseModel):
     """Every 4xx/5xx body: ``errors`` lists field-naming messages (``shapes[3].material.ior: must be > 1``)."""
 
-    detail: str
-    errors: list[str] = Field(default_factory=list)
+    detail: str = Field(description="what went wrong, in one line")
+    errors: list[str] = Field(default_factory=list, description="one message per wrong field, each naming it")

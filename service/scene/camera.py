@@ -21,12 +21,25 @@ from .types import ContractModel, Vec3
 
 
 class Camera(ContractModel):
-    eye: Vec3 = Field(description="camera position in world space")
-    target: Vec3 = Field(description="point the camera looks at")
-    up: Vec3 = Field(default=(0.0, 1.0, 0.0), description="world-space up direction")
-    fov: float = Field(gt=0.0, lt=180.0, description="vertical field of view in degrees")
-    near: float = Field(default=1e-3, gt=0.0, description="near clip distance (projection matrix only)")
-    far: float = Field(default=1e4, gt=0.0, description="far clip distance (projection matrix only)")
+    eye: Vec3 = Field(description="camera position in world space (world units)")
+    target: Vec3 = Field(description="point the camera looks at (world units); must differ from `eye`")
+    up: Vec3 = Field(
+        default=(0.0, 1.0, 0.0),
+        description="world-space up direction: image up is its part perpendicular to `target - eye` "
+        "(any length, not parallel to the viewing direction)",
+    )
+    fov: float = Field(
+        gt=0.0,
+        lt=180.0,
+        description="vertical field of view in degrees, from the top to the bottom edge of the film; "
+        "the horizontal one follows from width / height",
+    )
+    near: float = Field(
+        default=1e-3, gt=0.0, description="near clip distance (world units) of the EXR's `worldToNDC` matrix only; rays are not clipped"
+    )
+    far: float = Field(
+        default=1e4, gt=0.0, description="far clip distance (world units) of the EXR's `worldToNDC` matrix only; rays are not clipped"
+    )
 
     @model_validator(mode="after")
     def _check_frame(self) -> Camera:

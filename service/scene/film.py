@@ -28,24 +28,26 @@ from .types import ContractModel
 
 
 class BoxFilter(ContractModel):
-    type: Literal["box"] = "box"
-    radius: float = Field(default=0.5, gt=0.0, le=16.0)
+    type: Literal["box"] = Field(default="box", description="`box`: weight 1 within the radius")
+    radius: float = Field(
+        default=0.5, gt=0.0, le=16.0, description="half-width in pixels (0.5: a sample counts for the pixel it falls in only)"
+    )
 
 
 class TentFilter(ContractModel):
-    type: Literal["tent"] = "tent"
-    radius: float = Field(default=1.0, gt=0.0, le=16.0)
+    type: Literal["tent"] = Field(default="tent", description="`tent`: weight falling linearly from 1 at the sample to 0 at the radius")
+    radius: float = Field(default=1.0, gt=0.0, le=16.0, description="half-width in pixels")
 
 
 class GaussianFilter(ContractModel):
-    type: Literal["gaussian"] = "gaussian"
+    type: Literal["gaussian"] = Field(default="gaussian", description="`gaussian`: a Gaussian shifted down to reach 0 at the radius")
     sigma: float = Field(default=0.5, gt=0.0, le=16.0, description="standard deviation in pixels")
-    radius: float = Field(default=2.0, gt=0.0, le=16.0)
+    radius: float = Field(default=2.0, gt=0.0, le=16.0, description="half-width in pixels, where the Gaussian is cut off")
 
 
 class MitchellFilter(ContractModel):
-    type: Literal["mitchell"] = "mitchell"
-    radius: float = Field(default=2.0, gt=0.0, le=16.0)
+    type: Literal["mitchell"] = Field(default="mitchell", description="`mitchell`: the Mitchell-Netravali cubic (negative lobes)")
+    radius: float = Field(default=2.0, gt=0.0, le=16.0, description="half-width in pixels: the cubic's [-2, 2] is stretched onto it")
     b: float = Field(default=1.0 / 3.0, ge=0.0, le=1.0, description="Mitchell-Netravali B")
     c: float = Field(default=1.0 / 3.0, ge=0.0, le=1.0, description="Mitchell-Netravali C")
 
@@ -73,10 +75,10 @@ def filter_margin(f) -> int:
 class Crop(ContractModel):
     """A pixel rectangle [x0, x1) × [y0, y1) of the film; only it is rendered and stored."""
 
-    x0: int = Field(ge=0)
-    y0: int = Field(ge=0)
-    x1: int = Field(gt=0)
-    y1: int = Field(gt=0)
+    x0: int = Field(ge=0, description="first column rendered, in pixels from the left edge")
+    y0: int = Field(ge=0, description="first row rendered, in pixels from the top edge")
+    x1: int = Field(gt=0, description="the column after the last one rendered (exclusive; at most width)")
+    y1: int = Field(gt=0, description="the row after the last one rendered (exclusive; at most height)")
 
     @model_validator(mode="after")
     def _ordered(self) -> Crop:
@@ -88,11 +90,16 @@ class Crop(ContractModel):
 
 
 class Film(ContractModel):
-    width: int = Field(ge=1, description="pixels")
-    height: int = Field(ge=1, description="pixels")
-    tile_size: int = Field(default=32, ge=4, le=1024, description="tile edge in pixels")
-    filter: Filter = Field(default_factory=GaussianFilter)
-    crop: Crop | None = Field(default=None, description="render only this pixel rectangle")
+    width: int = Field(ge=1, description="image width in pixels")
+    height: int = Field(ge=1, description="image height in pixels")
+    tile_size: int = Field(
+        default=32,
+        ge=4,
+        le=1024,
+        description="edge in pixels of the square tiles (one farm task each); the last column and row of tiles may be narrower",
+    )
+    filter: Filter = Field(default_factory=GaussianFilter, description="the pixel reconstruction filter (sizes in pixels)")
+    crop: Crop | None = Field(default=None, description="render and store only this pixel rectangle (the EXR's data window)")
     half: bool = Field(default=False, description="store the EXR colour channels as half floats")
 
     @model_validator(mode="after")

@@ -25,8 +25,10 @@ from .types import ContractModel
 
 
 class IntegratorBase(ContractModel):
-    spp: int = Field(default=16, ge=1, description="samples per pixel")
-    seed: int = Field(default=0, ge=0, le=2**32 - 1, description="keys the random numbers of the job")
+    spp: int = Field(default=16, ge=1, description="samples per pixel (photon mapping: per pass)")
+    seed: int = Field(
+        default=0, ge=0, le=2**32 - 1, description="keys the random numbers of the job: another seed, another (independent) noise pattern"
+    )
 
     @model_validator(mode="after")
     def _spp_limit(self, info: ValidationInfo) -> IntegratorBase:
@@ -40,7 +42,7 @@ class IntegratorBase(ContractModel):
 
 
 class PathIntegrator(IntegratorBase):
-    type: Literal["path"] = "path"
+    type: Literal["path"] = Field(default="path", description="`path`: unidirectional path tracing")
     sampler: Literal["sobol", "independent"] = Field(
         default="sobol", description="Owen-scrambled Sobol' (low discrepancy) or independent random numbers"
     )
@@ -59,15 +61,15 @@ class PhotonIntegrator(IntegratorBase):
     and the passes average, converging as passes are added.
     """
 
-    type: Literal["photon"] = "photon"
+    type: Literal["photon"] = Field(default="photon", description="`photon`: (progressive) photon mapping")
     photons: int = Field(default=200_000, ge=1, description="photons emitted per pass")
     photon_tasks: int = Field(default=4, ge=1, le=4096, description="chunks each pass's photons are traced in")
     passes: int = Field(default=1, ge=1, le=1024, description="progressive passes (photon map + gather each)")
-    alpha: float = Field(default=0.7, gt=0.0, lt=1.0, description="progressive radius reduction")
+    alpha: float = Field(default=0.7, gt=0.0, lt=1.0, description="progressive radius reduction: r_{i+1}^2 = r_i^2 (i + alpha) / (i + 1)")
     radius: float | None = Field(default=None, gt=0.0, description="initial maximum gather radius (world units)")
     nearest: int = Field(default=50, ge=1, le=64, description="photons in the density estimate (at most)")
     max_depth: int = Field(default=8, ge=1, description="bounces of photons and of camera paths through specular surfaces")
-    rr_depth: int = Field(default=3, ge=1)
+    rr_depth: int = Field(default=3, ge=1, description="photon bounces before Russian roulette starts")
     direct_lighting: Literal["nee", "photons"] = Field(
         default="nee",
         description="direct light by next-event estimation (photons then carry indirect and caustic light only), "
@@ -95,7 +97,7 @@ class PhotonIntegrator(IntegratorBase):
 
 
 class VolumeIntegrator(IntegratorBase):
-    type: Literal["volume"] = "volume"
+    type: Literal["volume"] = Field(default="volume", description="`volume`: composites the scene's `volume` front to back")
     jitter: bool = Field(default=True, description="jitter film positions and the first step; false: centres, midpoints")
 
 

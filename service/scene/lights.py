@@ -16,14 +16,16 @@ from .types import RGB, ContractModel, Vec3
 
 
 class PointLight(ContractModel):
-    type: Literal["point"] = "point"
-    position: Vec3
-    intensity: RGB = Field(description="radiant intensity, W/sr")
+    type: Literal["point"] = Field(default="point", description="`point`: an isotropic point source")
+    position: Vec3 = Field(description="position in world space (world units)")
+    intensity: RGB = Field(description="radiant intensity in W·sr⁻¹, linear RGB: irradiance I·cos θ / d² at distance d")
 
 
 class EnvironmentLight(ContractModel):
-    type: Literal["environment"] = "environment"
-    radiance: RGB = Field(description="constant radiance arriving from every direction")
+    type: Literal["environment"] = Field(default="environment", description="`environment`: light from every direction")
+    radiance: RGB = Field(
+        description="constant radiance in W·sr⁻¹·m⁻², linear RGB, arriving from every direction (seen by every ray that leaves the scene)"
+    )
 
 
 Light = Annotated[PointLight | EnvironmentLight, Field(discriminator="type")]

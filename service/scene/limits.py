@@ -14,23 +14,27 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationInfo
 class Limits(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    max_width: int = Field(default=16384, ge=1)
-    max_height: int = Field(default=16384, ge=1)
-    max_pixels: int = Field(default=64 * 1024 * 1024, ge=1)
-    max_spp: int = Field(default=65536, ge=1)
-    max_depth: int = Field(default=1024, ge=1)
-    max_triangles: int = Field(default=20_000_000, ge=1)
-    max_spheres: int = Field(default=1_000_000, ge=0)
-    max_shapes: int = Field(default=100_000, ge=1)
-    max_lights: int = Field(default=10_000, ge=0)
-    max_inline_vertices: int = Field(default=2_000_000, ge=3)
-    max_volume_voxels: int = Field(default=512**3, ge=1)
+    max_width: int = Field(default=16384, ge=1, description="film.width, pixels")
+    max_height: int = Field(default=16384, ge=1, description="film.height, pixels")
+    max_pixels: int = Field(default=64 * 1024 * 1024, ge=1, description="film.width × film.height")
+    max_spp: int = Field(default=65536, ge=1, description="integrator.spp, samples per pixel")
+    max_depth: int = Field(default=1024, ge=1, description="integrator.max_depth, path segments or bounces")
+    max_triangles: int = Field(
+        default=20_000_000,
+        ge=1,
+        description="all shapes' triangles together: inline and loaded meshes, 2 per rectangle or quad, 12 per box",
+    )
+    max_spheres: int = Field(default=1_000_000, ge=0, description="spheres among the shapes")
+    max_shapes: int = Field(default=100_000, ge=1, description="entries of shapes")
+    max_lights: int = Field(default=10_000, ge=0, description="entries of lights (area lights, being shapes, do not count)")
+    max_inline_vertices: int = Field(default=2_000_000, ge=3, description="vertices of one inline mesh")
+    max_volume_voxels: int = Field(default=512**3, ge=1, description="voxels of the volume's grid (nx × ny × nz)")
     max_texture_texels: int = Field(
         default=64 * 1024 * 1024,
         ge=1,
         description="all image textures' texels together (each is 16 bytes on the device, plus a third for its mip levels)",
     )
-    max_photons: int = Field(default=100_000_000, ge=1)
+    max_photons: int = Field(default=100_000_000, ge=1, description="photons × passes of a photon-mapping job")
 
 
 DEFAULT_LIMITS = Limits()

@@ -30,20 +30,20 @@ from .types import RGB, Albedo, ContractModel
 
 
 class Diffuse(ContractModel):
-    type: Literal["diffuse"] = "diffuse"
+    type: Literal["diffuse"] = Field(default="diffuse", description="`diffuse`: Lambertian, f = ρ/π")
     reflectance: Reflectance = Field(default=(0.5, 0.5, 0.5), description="linear-RGB albedo, or a texture")
-    two_sided: bool = True
+    two_sided: bool = Field(default=True, description="shade the back face as the front; false: the back face is black")
 
     def textures(self) -> dict[str, Texture]:
         return {} if isinstance(self.reflectance, tuple) else {"reflectance": self.reflectance}
 
 
 class BlinnPhong(ContractModel):
-    type: Literal["blinn_phong"] = "blinn_phong"
+    type: Literal["blinn_phong"] = Field(default="blinn_phong", description="`blinn_phong`: energy-normalised Blinn-Phong")
     kd: Reflectance = Field(default=(0.5, 0.5, 0.5), description="diffuse reflectance, or a texture")
-    ks: Albedo = Field(default=(0.04, 0.04, 0.04), description="specular reflectance")
+    ks: Albedo = Field(default=(0.04, 0.04, 0.04), description="specular reflectance, linear RGB; kd + ks <= 1 per channel")
     exponent: float = Field(default=64.0, ge=1.0, le=100000.0, description="Blinn-Phong shininess")
-    two_sided: bool = True
+    two_sided: bool = Field(default=True, description="shade the back face as the front; false: the back face is black")
 
     @model_validator(mode="after")
     def _energy(self) -> BlinnPhong:
@@ -59,16 +59,16 @@ class BlinnPhong(ContractModel):
 
 
 class Mirror(ContractModel):
-    type: Literal["mirror"] = "mirror"
-    reflectance: Albedo = (1.0, 1.0, 1.0)
+    type: Literal["mirror"] = Field(default="mirror", description="`mirror`: ideal specular reflection")
+    reflectance: Albedo = Field(default=(1.0, 1.0, 1.0), description="linear-RGB factor on the reflected light")
 
 
 class Conductor(ContractModel):
-    type: Literal["conductor"] = "conductor"
+    type: Literal["conductor"] = Field(default="conductor", description="`conductor`: a smooth metal (Fresnel reflectance)")
     # Default: gold at the RGB primaries' wavelengths (the values Mitsuba's "Au" reduces to).
-    eta: RGB = Field(default=(0.143119, 0.374957, 1.44248), description="real part of the complex index")
-    k: RGB = Field(default=(3.98316, 2.38572, 1.60322), description="imaginary part (absorption)")
-    tint: Albedo = (1.0, 1.0, 1.0)
+    eta: RGB = Field(default=(0.143119, 0.374957, 1.44248), description="real part of the complex index of refraction, per RGB channel")
+    k: RGB = Field(default=(3.98316, 2.38572, 1.60322), description="imaginary part (absorption) of the complex index, per RGB channel")
+    tint: Albedo = Field(default=(1.0, 1.0, 1.0), description="linear-RGB factor on the Fresnel reflectance")
 
     @model_validator(mode="after")
     def _positive_eta(self) -> Conductor:
@@ -78,7 +78,9 @@ class Conductor(ContractModel):
 
 
 class Dielectric(ContractModel):
-    type: Literal["dielectric"] = "dielectric"
+    type: Literal["dielectric"] = Field(
+        default="dielectric", description="`dielectric`: smooth glass (Fresnel reflection and Snell refraction)"
+    )
     ior: float = Field(default=1.5, gt=1.0, le=10.0, description="interior index of refraction (exterior is 1)")
     tint: Albedo = Field(default=(1.0, 1.0, 1.0), description="scales reflection and transmission")
 

@@ -31,13 +31,23 @@ DEFAULT_MATERIAL = "default"
 
 
 class Scene(ContractModel):
-    name: str = Field(default="untitled", max_length=200)
-    camera: Camera
-    film: Film
-    integrator: Integrator = Field(default_factory=PathIntegrator)
-    materials: dict[str, Material] = Field(default_factory=dict)
-    shapes: list[Shape] = Field(default_factory=list)
-    lights: list[Light] = Field(default_factory=list)
+    name: str = Field(
+        default="untitled", max_length=200, description="a label for people: the job's `name` and the EXR's `clfarm:scene_name`"
+    )
+    camera: Camera = Field(description="the pinhole camera: its position, where it looks, its vertical field of view")
+    film: Film = Field(description="the image: its size in pixels, its tiles, the reconstruction filter, a crop, the EXR precision")
+    integrator: Integrator = Field(
+        default_factory=PathIntegrator,
+        description="how the image is computed: `path` (path tracing), `photon` (photon mapping) or `volume` (the density grid)",
+    )
+    materials: dict[str, Material] = Field(
+        default_factory=dict,
+        description="named materials that shapes refer to by name; `default`, unless defined here, is a diffuse of reflectance 0.5",
+    )
+    shapes: list[Shape] = Field(default_factory=list, description="the geometry; a shape with `emission` is also an area light")
+    lights: list[Light] = Field(
+        default_factory=list, description="lights that are not shapes: point lights and at most one environment light"
+    )
     volume: Volume | None = Field(default=None, description="a density grid (drawn by the volume integrator)")
 
     @model_validator(mode="after")

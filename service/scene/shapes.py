@@ -36,11 +36,15 @@ class ShapeBase(ContractModel):
         Annotated[str, Tag("name")] | Annotated[Material, Tag("inline")],
         Discriminator(lambda v: "name" if isinstance(v, str) else "inline"),
     ] = Field(default="default", description="material name or inline material")
-    emission: RGB | None = Field(default=None, description="emitted radiance; makes the shape an area light")
-    emission_two_sided: bool = False
-    flip_normals: bool = False
-    transform: list[TransformStep] | None = Field(default=None, description="steps applied in order")
-    name: str | None = Field(default=None, max_length=200)
+    emission: RGB | None = Field(
+        default=None,
+        description="emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side; "
+        "makes the shape an area light",
+    )
+    emission_two_sided: bool = Field(default=False, description="emit from both sides; false: from the front side only")
+    flip_normals: bool = Field(default=False, description="turn the front side (the normal, and the side that emits) around")
+    transform: list[TransformStep] | None = Field(default=None, description="object-to-world steps, applied in the order written")
+    name: str | None = Field(default=None, max_length=200, description="a label for people; the renderer ignores it")
 
     def matrix(self) -> np.ndarray:
         return compose(self.transform)
@@ -50,9 +54,11 @@ class ShapeBase(ContractModel):
 
 
 class Mesh(ShapeBase):
-    type: Literal["mesh"] = "mesh"
-    vertices: list[Vec3] | None = None
-    indices: list[tuple[int, int, int]] | None = None
+    type: Literal["mesh"] = Field(default="mesh", description="`mesh`: triangles, inline or from an OBJ or PLY file")
+    vertices: list[Vec3] | None = Field(default=None, description="inline vertex positions, object space (world units)")
+    indices: list[tuple[int, int, int]] | None = Field(
+        default=None, description="inline triangles: 0-based indices into `vertices`, counter-clockwise about the front normal"
+    )
     normals: list[Vec3] | None = Field(default=None, description="per-vertex normals (smooth shading)")
     uvs: list[tuple[float, float]] | None = Field(default=None, description="per-vertex texture coordinates (u, v)")
     file: str | None = Field(default=None, max_length=4096, description="OBJ or PLY path, relative to the scene file")
@@ -94,9 +100,9 @@ class Mesh(ShapeBase):
 
 
 class Sphere(ShapeBase):
-    type: Literal["sphere"] = "sphere"
-    center: Vec3 = (0.0, 0.0, 0.0)
-    radius: float = Field(default=1.0, gt=0.0)
+    type: Literal["sphere"] = Field(default="sphere", description="`sphere`: an analytic sphere")
+    center: Vec3 = Field(default=(0.0, 0.0, 0.0), description="centre in object space (world units), before `transform`")
+    radius: float = Field(default=1.0, gt=0.0, description="radius in object space (world units); `transform` may scale it uniformly")
 
     @model_validator(mode="after")
     def _uniform_scale(self) -> Sphere:
@@ -114,11 +120,13 @@ class Sphere(ShapeBase):
 
 
 class Rectangle(ShapeBase):
-    type: Literal["rectangle"] = "rectangle"
+    type: Literal["rectangle"] = Field(
+        default="rectangle", description="`rectangle`: the square [-1, 1]² in the z = 0 plane, normal +z, placed by `transform`"
+    )
 
 
 class Quad(ShapeBase):
-    type: Literal["quad"] = "quad"
+    type: Literal["quad"] = Field(default="quad", description="`quad`: a planar quadrilateral of four corners")
     vertices: tuple[Vec3, Vec3, Vec3, Vec3] = Field(description="p0 p1 p2 p3, counter-clockwise about the normal")
 
     @model_validator(mode="after")
@@ -131,9 +139,9 @@ class Quad(ShapeBase):
 
 
 class Box(ShapeBase):
-    type: Literal["box"] = "box"
-    min: Vec3 = (-1.0, -1.0, -1.0)
-    max: Vec3 = (1.0, 1.0, 1.0)
+    type: Literal["box"] = Field(default="box", description="`box`: an axis-aligned box with outward normals, then `transform`")
+    min: Vec3 = Field(default=(-1.0, -1.0, -1.0), description="the corner with the smallest coordinates, object space (world units)")
+    max: Vec3 = Field(default=(1.0, 1.0, 1.0), description="the corner with the largest coordinates, object space (world units)")
 
     @model_validator(mode="after")
     def _ordered(self) -> Box:

@@ -49,15 +49,22 @@ TEXTURE_FORMATS = ("png", "jpg", "jpeg", "tif", "tiff", "exr")
 
 
 class ImageTexture(ContractModel):
-    type: Literal["image"] = "image"
+    type: Literal["image"] = Field(default="image", description="`image`: an image file (PNG, JPEG, TIFF or OpenEXR)")
     file: str | None = Field(default=None, max_length=4096, description="image path, relative to the scene file")
     asset: Sha256 | None = Field(default=None, description="sha256 of an uploaded image asset")
     format: Literal["png", "jpg", "jpeg", "tif", "tiff", "exr"] | None = Field(
         default=None, description="file format of `file` or `asset` (from the file name when omitted)"
     )
-    colorspace: Literal["auto", "srgb", "linear"] = "auto"
-    scale: tuple[Annotated[float, Field(gt=0.0, le=1.0e6)], Annotated[float, Field(gt=0.0, le=1.0e6)]] = (1.0, 1.0)
-    filter: Literal["bilinear", "nearest"] = "bilinear"
+    colorspace: Literal["auto", "srgb", "linear"] = Field(
+        default="auto",
+        description="auto: 8- and 16-bit integer images are sRGB, float images (EXR) linear RGB; srgb or linear force one",
+    )
+    scale: tuple[Annotated[float, Field(gt=0.0, le=1.0e6)], Annotated[float, Field(gt=0.0, le=1.0e6)]] = Field(
+        default=(1.0, 1.0), description="(su, sv): the lookup is at (su·u, sv·v), repeating outside [0, 1)"
+    )
+    filter: Literal["bilinear", "nearest"] = Field(
+        default="bilinear", description="bilinear: mipmapped over the pixel's footprint; nearest: the nearest texel, never averaged"
+    )
 
     @model_validator(mode="after")
     def _one_source(self) -> ImageTexture:
@@ -68,12 +75,18 @@ class ImageTexture(ContractModel):
 
 
 class CheckerTexture(ContractModel):
-    type: Literal["checkerboard"] = "checkerboard"
-    color0: Albedo = (0.8, 0.8, 0.8)
-    color1: Albedo = (0.2, 0.2, 0.2)
-    checks: tuple[Annotated[int, Field(ge=1, le=1_000_000)], Annotated[int, Field(ge=1, le=1_000_000)]] = (8, 8)
-    scale: tuple[Annotated[float, Field(gt=0.0, le=1.0e6)], Annotated[float, Field(gt=0.0, le=1.0e6)]] = (1.0, 1.0)
-    filter: Literal["bilinear", "nearest"] = "nearest"
+    type: Literal["checkerboard"] = Field(default="checkerboard", description="`checkerboard`: two alternating colours")
+    color0: Albedo = Field(default=(0.8, 0.8, 0.8), description="linear-RGB reflectance of the square at (0, 0) and every other one")
+    color1: Albedo = Field(default=(0.2, 0.2, 0.2), description="linear-RGB reflectance of the other squares")
+    checks: tuple[Annotated[int, Field(ge=1, le=1_000_000)], Annotated[int, Field(ge=1, le=1_000_000)]] = Field(
+        default=(8, 8), description="(nu, nv): squares across the unit (u, v) square"
+    )
+    scale: tuple[Annotated[float, Field(gt=0.0, le=1.0e6)], Annotated[float, Field(gt=0.0, le=1.0e6)]] = Field(
+        default=(1.0, 1.0), description="(su, sv): the lookup is at (su·u, sv·v), repeating outside [0, 1)"
+    )
+    filter: Literal["bilinear", "nearest"] = Field(
+        default="nearest", description="nearest: sharp squares; bilinear: mipmapped over the pixel's footprint"
+    )
 
 
 Texture = Annotated[ImageTexture | CheckerTexture, Field(discriminator="type")]

@@ -56,7 +56,7 @@ def _as_vec3(value):
 
 
 class Translate(ContractModel):
-    translate: Vec3
+    translate: Vec3 = Field(description="offset added to every point (world units)")
 
 
 class Scale(ContractModel):

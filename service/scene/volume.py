@@ -124,7 +124,9 @@ class PointsTransfer(ContractModel):
 
 
 class ColormapTransfer(ContractModel):
-    colormap: Literal["gray", "viridis", "magma", "inferno", "plasma", "hot", "bone"]
+    colormap: Literal["gray", "viridis", "magma", "inferno", "plasma", "hot", "bone"] = Field(
+        description="named colour map: its sRGB stops, converted to linear RGB, spread over `range`"
+    )
     opacity: list[tuple[float, float]] = Field(min_length=2, description="[density, a] points, density increasing")
     range: tuple[float, float] | None = Field(default=None, description="densities the colour map spans")
 
@@ -172,8 +174,8 @@ Transfer = Annotated[
 
 
 class Bounds(ContractModel):
-    min: Vec3 = (-1.0, -1.0, -1.0)
-    max: Vec3 = (1.0, 1.0, 1.0)
+    min: Vec3 = Field(default=(-1.0, -1.0, -1.0), description="the corner with the smallest coordinates, object space (world units)")
+    max: Vec3 = Field(default=(1.0, 1.0, 1.0), description="the corner with the largest coordinates, object space (world units)")
 
     @model_validator(mode="after")
     def _ordered(self) -> Bounds:
@@ -200,8 +202,8 @@ class Volume(ContractModel):
     )
     byte_order: Literal["little", "big"] = Field(default="little", description="raw only")
     bounds: Bounds = Field(default_factory=Bounds, description="object-space box the grid fills")
-    transform: list[TransformStep] | None = Field(default=None, description="steps applied in order")
-    transfer: Transfer
+    transform: list[TransformStep] | None = Field(default=None, description="object-to-world steps, applied in the order written")
+    transfer: Transfer = Field(description="density to colour and opacity: control `points`, or a named `colormap` with `opacity` points")
     step: float = Field(gt=0.0, description="marching step, world units")
     reference_step: float = Field(default=1.0, gt=0.0, description="world length over which opacity a applies")
     density_scale: float = Field(default=1.0, gt=0.0, description="density = density_scale * grid value")

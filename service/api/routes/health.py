@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends
 from fastapi.responses import JSONResponse
-from pydantic import BaseModel
+from pydantic import BaseModel, Field
 
 from ... import __version__
 from ..deps import Farm, error_responses, get_farm, require_reader
@@ -13,10 +13,10 @@ router = APIRouter(tags=["health"])
 
 
 class Health(BaseModel):
-    status: str
-    version: str = __version__
-    redis: bool | None = None
-    storage: bool | None = None
+    status: str = Field(description="ok, or unavailable (readyz: Redis or the storage is not)")
+    version: str = Field(default=__version__, description="the clfarm version serving")
+    redis: bool | None = Field(default=None, description="readyz: Redis answered a ping")
+    storage: bool | None = Field(default=None, description="readyz: the storage folder is writable")
 
 
 @router.get("/healthz", response_model=Health)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Path, Query, Request, Response
 from fastapi.responses import FileResponse
-from pydantic import BaseModel
+from pydantic import BaseModel, Field
 
 from ...jobs import JobState
 from ...protocol.tile_result import TileResult
@@ -28,9 +28,9 @@ EXR = {"content": {"image/x-exr": {"schema": {"type": "string", "format": "binar
 
 
 class UploadOutcome(BaseModel):
-    status: str
-    done: int
-    total: int
+    status: str = Field(description="ok: stored; finalize: stored, the last one (the job assembles); duplicate: stored before, ignored")
+    done: int = Field(description="tasks of this kind done in the job (0 for a duplicate)")
+    total: int = Field(description="tasks of this kind in the job (0 for a duplicate)")
 
 
 @router.get(
