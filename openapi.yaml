@@ -3034,7 +3034,7 @@ components:
           type: integer
         rr_depth:
           default: 3
-          description: photon bounces before Russian roulette starts
+          description: photon path segments (the emitted ray is the first) before Russian roulette
           minimum: 1
           title: Rr Depth
           type: integer

@@ -69,7 +69,7 @@ class PhotonIntegrator(IntegratorBase):
     radius: float | None = Field(default=None, gt=0.0, description="initial maximum gather radius (world units)")
     nearest: int = Field(default=50, ge=1, le=64, description="photons in the density estimate (at most)")
     max_depth: int = Field(default=8, ge=1, description="bounces of photons and of camera paths through specular surfaces")
-    rr_depth: int = Field(default=3, ge=1, description="photon bounces before Russian roulette starts")
+    rr_depth: int = Field(default=3, ge=1, description="photon path segments (the emitted ray is the first) before Russian roulette")
     direct_lighting: Literal["nee", "photons"] = Field(
         default="nee",
         description="direct light by next-event estimation (photons then carry indirect and caustic light only), "
