@@ -97,3 +97,10 @@ def test_every_link_leads_to_a_section():
 
 def test_scene_is_the_root():
     assert docs.models()[0] is Scene
+
+
+def test_the_command_writes_the_reference_to_the_path_given(tmp_path, capsys):
+    out = tmp_path / "sub" / "scene-format.md"
+    docs.main([str(out)])
+    assert out.read_text() == docs.render()
+    assert str(out) in capsys.readouterr().out

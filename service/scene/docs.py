@@ -116,15 +116,15 @@ def _alias_docstrings(module: types.ModuleType) -> dict[str, str]:
     tree = ast.parse(inspect.getsource(module))
     out = {}
     for stmt, nxt in zip(tree.body, tree.body[1:], strict=False):
+        targets = stmt.targets if isinstance(stmt, ast.Assign) else [stmt.target] if isinstance(stmt, ast.AnnAssign) else []
         if (
-            isinstance(stmt, ast.Assign)
-            and len(stmt.targets) == 1
-            and isinstance(stmt.targets[0], ast.Name)
+            len(targets) == 1
+            and isinstance(targets[0], ast.Name)
             and isinstance(nxt, ast.Expr)
             and isinstance(nxt.value, ast.Constant)
             and isinstance(nxt.value.value, str)
         ):
-            out[stmt.targets[0].id] = inspect.cleandoc(nxt.value.value)
+            out[targets[0].id] = inspect.cleandoc(nxt.value.value)
     return out
 
 
