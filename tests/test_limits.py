@@ -1,7 +1,7 @@
 """Every limit an operator configures holds through the HTTP API, and each refusal is a
 clear 4xx that names the limit: resolution, spp, spheres, triangles (inline and in
 uploaded mesh assets), volume voxels (uploaded grids and raw dims), texture texels
-(uploaded images, counted from their headers), upload size, scene
+(uploaded images, counted from their headers, then decoded), upload size, scene
 size, and jobs queued per client. Nothing refused is stored or queued; a value at the
 limit is accepted. Real redis-server and uvicorn, limits set as CLFARM_* variables.
 """

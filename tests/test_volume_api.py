@@ -1,6 +1,6 @@
 """A farm scene names its volume grid by asset: the API refuses paths, unknown
 assets and grids that do not parse or are too large, naming ``volume.asset``
-(headers only: the grid is not loaded), and accepts a good one."""
+(the grid is read completely, as a worker reads it), and accepts a good one."""
 
 from __future__ import annotations
 

@@ -31,6 +31,12 @@ class Limits(BaseModel):
         description="all image textures' texels together (each is 16 bytes on the device, plus a third for its mip levels)",
     )
     max_photons: int = Field(default=100_000_000, ge=1)
+    max_json_depth: int = Field(default=64, ge=8, description="levels of nested arrays and objects in a scene document")
+    max_coordinate: int = Field(
+        default=1_000_000,
+        ge=1,
+        description="largest |component| of a scene point, direction, scale or radius and of a mesh vertex (world units)",
+    )
 
 
 DEFAULT_LIMITS = Limits()

@@ -3,7 +3,10 @@
 Polygons are triangulated by the loader; vertex normals are kept when the
 file has them (smooth shading) and dropped otherwise (flat shading from the
 geometric normal); so are texture coordinates (OBJ ``vt``, PLY's). A file that does not parse, or holds no triangles, raises
-`MeshFileError` with the reason.
+`MeshFileError` with the reason; so does a vertex beyond ``max_coordinate``
+when the caller gives that bound (the API does: a vertex at 1e308 is finite,
+but no kernel can intersect it). Mesh files are read as they are, never
+decompressed: a gzip'd OBJ or PLY does not parse, so it cannot inflate.
 """
 
 from __future__ import annotations
@@ -67,7 +70,7 @@ def _parts(source: str | Path | bytes, fmt: str) -> list[dict]:
         return list(loaded.get("geometry", {}).values()) if "geometry" in loaded else [loaded]
 
 
-def load_mesh(source: str | Path | bytes, format: str) -> MeshData:
+def load_mesh(source: str | Path | bytes, format: str, max_coordinate: float | None = None) -> MeshData:
     """Load an OBJ or PLY mesh from a path or from the file's bytes."""
     fmt = format.lower()
     if fmt not in ("obj", "ply"):
@@ -109,6 +112,10 @@ def load_mesh(source: str | Path | bytes, format: str) -> MeshData:
     v = np.concatenate(vertices)
     if not np.all(np.isfinite(v)):
         raise MeshFileError("the mesh file has non-finite vertex coordinates")
+    if max_coordinate is not None and v.size and float(np.abs(v).max()) > max_coordinate:
+        raise MeshFileError(
+            f"the mesh file has a vertex coordinate of {float(np.abs(v).max()):g}, beyond the limit max_coordinate={max_coordinate}"
+        )
     n = np.concatenate(normals) if keep_normals and normals else None
     if n is not None and not np.all(np.isfinite(n)):
         n = None

@@ -19,6 +19,7 @@ from .camera import Camera
 from .errors import SceneError, format_validation_error
 from .film import Film
 from .integrator import Integrator, PathIntegrator
+from .json_limits import count_problems, depth_message, json_depth_problem
 from .lights import EnvironmentLight, Light, PointLight
 from .limits import DEFAULT_LIMITS, Limits, limits_of
 from .materials import Diffuse, Material
@@ -140,18 +141,43 @@ class Scene(ContractModel):
 
 
 def validate_scene(data: Any, limits: Limits = DEFAULT_LIMITS) -> Scene:
-    """Parse and check a scene; raise `SceneError` whose messages name the wrong field."""
+    """Parse and check a scene; raise `SceneError` whose messages name the wrong field.
+
+    ``data`` is the JSON text (str or UTF-8 bytes) or the document ``json.loads``
+    made of it. The nesting depth and the counts the limits bound are checked on
+    the plain document first (`json_limits`), so an oversized scene is refused
+    before any model is built; then the models validate it in pydantic's strict
+    JSON mode (no "16" for 16, no true for 1).
+    """
     if isinstance(data, (bytes, bytearray)):
         try:
             data = bytes(data).decode("utf-8")
         except UnicodeDecodeError as e:
             raise SceneError([f"scene is not UTF-8 text (byte {e.start}: {e.reason})"]) from None
     if isinstance(data, str):
+        text = data
         try:
-            data = json.loads(data)
+            data = json.loads(text)
         except json.JSONDecodeError as e:
             raise SceneError([f"scene is not valid JSON: {e.msg} at line {e.lineno} column {e.colno}"]) from None
+        except RecursionError:
+            raise SceneError([depth_message(limits.max_json_depth)]) from None
+        problem = json_depth_problem(data, limits.max_json_depth)
+    else:
+        problem = json_depth_problem(data, limits.max_json_depth)
+        if problem is None:
+            try:
+                text = json.dumps(data)
+            except (TypeError, ValueError) as e:
+                raise SceneError([f"scene is not a JSON document: {e}"]) from None
+    if problem is not None:
+        raise SceneError([problem])
+    if not isinstance(data, dict):
+        raise SceneError([f"input should be a valid dictionary (a JSON object, not {type(data).__name__})"])
+    too_many = count_problems(data, limits)
+    if too_many:
+        raise SceneError(too_many)
     try:
-        return Scene.model_validate(data, context={"limits": limits})
+        return Scene.model_validate_json(text, strict=True, context={"limits": limits})
     except ValidationError as e:
         raise SceneError(format_validation_error(e, data)) from None

@@ -99,7 +99,10 @@ class Sphere(ShapeBase):
     radius: float = Field(default=1.0, gt=0.0)
 
     @model_validator(mode="after")
-    def _uniform_scale(self) -> Sphere:
+    def _uniform_scale(self, info: ValidationInfo) -> Sphere:
+        bound = limits_of(info).max_coordinate
+        if self.radius > bound:
+            raise ValueError(f"radius: {self.radius:g} is beyond the limit max_coordinate={bound} (world units)")
         m = self.matrix()[:3, :3]
         s = np.linalg.svd(m, compute_uv=False)
         if s.max() - s.min() > 1e-6 * s.max():

@@ -4,8 +4,14 @@
 against ``max_texture_texels`` without decoding it; `load_texture` returns the
 linear-RGB reflectance, float32 ``(height, width, 3)`` with row 0 the top of
 the picture, clamped to [0, 1]. Grey images are broadcast to RGB; alpha is
-dropped. An image that does not parse, or holds non-finite values, raises
-`TextureFileError` with the reason.
+dropped. An image that does not parse, is truncated or corrupt (a decoder
+that reports an error, even one that filled the rest with grey, as libjpeg
+does), or holds non-finite values, raises `TextureFileError` with the reason.
+
+Decoding is bounded: with ``max_texels`` the header's width × height is checked
+before a pixel is decoded, so a small compressed file that claims a huge
+image (a PNG or EXR bomb) is refused at its header. `texture_problem` is the
+API's check: the header, then the whole decode a worker would do.
 """
 
 from __future__ import annotations
@@ -48,13 +54,34 @@ def texture_size(source: bytes | Path, format: str) -> tuple[int, int]:
     return bytes_to_file(source, read, "." + format)
 
 
+def _first_line(message: str) -> str:
+    return (message.strip().splitlines() or ["unknown error"])[0]
+
+
+def texture_problem(source: bytes | Path, format: str, max_texels: int) -> tuple[int, str | None]:
+    """(texels, None) of an image a worker can decode, or (0, why not): header first, then the whole decode.
+
+    An image whose header alone exceeds ``max_texels`` is not decoded: its texel
+    count comes back for the caller's sum over all textures to refuse.
+    """
+    try:
+        w, h = texture_size(source, format)
+        if w * h > max_texels:
+            return w * h, None
+        load_texture(source, format, "linear", max_texels=max_texels)
+    except TextureFileError as e:
+        return 0, str(e)
+    return w * h, None
+
+
 def srgb_to_linear(c: np.ndarray) -> np.ndarray:
     """The sRGB transfer function undone (IEC 61966-2-1)."""
     c = np.asarray(c, np.float32)
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
 
 
-def load_texture(data: bytes, format: str, colorspace: str = "auto") -> np.ndarray:
+def load_texture(data: bytes | Path, format: str, colorspace: str = "auto", max_texels: int | None = None) -> np.ndarray:
+    """The image as linear RGB, float32 (height, width, 3); ``data`` is its bytes or a file."""
     import OpenImageIO as oiio
 
     def read(path: str) -> tuple[np.ndarray, bool]:
@@ -63,15 +90,20 @@ def load_texture(data: bytes, format: str, colorspace: str = "auto") -> np.ndarr
             spec = inp.spec()
             if spec.width < 1 or spec.height < 1:
                 raise TextureFileError("the image has no pixels")
+            if max_texels is not None and spec.width * spec.height > max_texels:
+                raise TextureFileError(
+                    f"the image is {spec.width}x{spec.height} = {spec.width * spec.height} texels, "
+                    f"more than the limit max_texture_texels={max_texels}"
+                )
             px = inp.read_image(0, 0, 0, min(spec.nchannels, 3), oiio.FLOAT)
-            if px is None:
-                raise TextureFileError(f"cannot decode the image: {inp.geterror()}")
+            if px is None or inp.has_error:
+                raise TextureFileError(f"cannot decode the image (truncated or corrupt): {_first_line(inp.geterror())}")
             integer = spec.format.basetype in (oiio.UINT8, oiio.UINT16, oiio.INT8, oiio.INT16)
             return np.asarray(px, np.float32).reshape(spec.height, spec.width, -1), integer
         finally:
             inp.close()
 
-    px, integer = bytes_to_file(data, read, "." + format)
+    px, integer = read(str(data)) if isinstance(data, Path) else bytes_to_file(data, read, "." + format)
     if not np.all(np.isfinite(px)):
         raise TextureFileError("the image holds non-finite values")
     if px.shape[2] == 1:

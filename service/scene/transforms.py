@@ -20,7 +20,7 @@ from typing import Annotated
 import numpy as np
 from pydantic import AfterValidator, BeforeValidator, Discriminator, Field, Tag
 
-from .types import ContractModel, Vec3
+from .types import ContractModel, Vec3, broadcast_scalar
 
 
 def translation(d: tuple[float, float, float]) -> np.ndarray:
@@ -49,18 +49,12 @@ def _nonzero_scale(value: tuple[float, float, float]) -> tuple[float, float, flo
     return value
 
 
-def _as_vec3(value):
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        return (value, value, value)
-    return value
-
-
 class Translate(ContractModel):
     translate: Vec3
 
 
 class Scale(ContractModel):
-    scale: Annotated[Vec3, BeforeValidator(_as_vec3), AfterValidator(_nonzero_scale)] = Field(
+    scale: Annotated[Vec3, BeforeValidator(broadcast_scalar), AfterValidator(_nonzero_scale)] = Field(
         description="per-axis factors, or one number for a uniform scale"
     )
 

@@ -2,7 +2,10 @@
 
 Every number in a scene is finite (no NaN, no infinity): `ContractModel`
 forbids them for all plain float fields, and the vector types below check
-each component. Unknown keys are rejected so that a typo (`"radious"`) is a
+each component; a point or vector is also bounded by the limit
+``max_coordinate``. Numbers are strict: `scene.validate_scene` validates in
+pydantic's strict JSON mode, so ``"16"`` is not 16 and ``true`` is not 1 (an
+integer where a float is expected is fine). Unknown keys are rejected so that a typo (`"radious"`) is a
 clear error instead of a silently ignored setting.
 """
 
@@ -12,7 +15,9 @@ import math
 import re
 from typing import Annotated, Any
 
-from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, ValidationInfo
+
+from .limits import limits_of
 
 
 class ContractModel(BaseModel):
@@ -35,19 +40,33 @@ def _non_negative_components(value: tuple[float, ...]) -> tuple[float, ...]:
     return value
 
 
-def _broadcast_scalar(value: Any) -> Any:
-    # A single number stands for a grey colour: 0.5 == [0.5, 0.5, 0.5].
+def broadcast_scalar(value: Any) -> Any:
+    """A single number stands for three: 0.5 == [0.5, 0.5, 0.5] (a grey colour, a uniform scale).
+
+    A list comes back as a tuple: after a before-validator the value is checked as
+    a Python object, and strict validation takes only a tuple for a tuple field.
+    """
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         return (value, value, value)
+    if isinstance(value, list):
+        return tuple(value)
     return value
 
 
-Vec3 = Annotated[tuple[float, float, float], AfterValidator(_finite_components)]
-"""A finite 3-vector (a point or a direction in world units)."""
+def _bounded_components(value: tuple[float, ...], info: ValidationInfo) -> tuple[float, ...]:
+    bound = limits_of(info).max_coordinate
+    for i, c in enumerate(value):
+        if abs(c) > bound:
+            raise ValueError(f"[{i}]: {c:g} is beyond the limit max_coordinate={bound} (world units)")
+    return value
+
+
+Vec3 = Annotated[tuple[float, float, float], AfterValidator(_finite_components), AfterValidator(_bounded_components)]
+"""A finite 3-vector (a point or a direction in world units), each |component| <= ``max_coordinate``."""
 
 RGB = Annotated[
     tuple[float, float, float],
-    BeforeValidator(_broadcast_scalar),
+    BeforeValidator(broadcast_scalar),
     AfterValidator(_finite_components),
     AfterValidator(_non_negative_components),
 ]

@@ -2,19 +2,32 @@
 
 `grid_dims` reads only what it takes to know the dimensions (the .npy or
 NRRD header; raw dims come from the scene), so an API can check a grid
-against ``max_volume_voxels`` without loading it. `load_grid` returns a
-C-contiguous float32 array indexed ``[z, y, x]``. A file that does not
+against ``max_volume_voxels`` before loading it; `grid_problem` then reads
+the whole grid as a worker would, so the API refuses what a worker could not
+render. `load_grid` returns a C-contiguous float32 array indexed ``[z, y, x]``. A file that does not
 parse, is not 3-D, does not match its stated size or holds non-finite
 values raises `VolumeFileError` with the reason.
+
+Hostile files are refused, not followed. An NRRD header that names a
+detached data file (``data file:``/``datafile:`` in any case, the ``LIST``
+form included) is refused outright: a grid is the bytes that were uploaded,
+never a path on the machine that reads it. Gzip and bzip2 NRRD data is
+inflated in bounded steps (`bounded_read`) and stops at ``prod(sizes) ×
+itemsize``; a .npy file must hold exactly the bytes its header promises
+before numpy allocates anything. Only the encodings raw, ascii, gzip and
+bzip2 are read.
 """
 
 from __future__ import annotations
 
 import ast
 import io
+import math
+import re
 
 import numpy as np
 
+from .bounded_read import Corrupt, TooLarge, inflate
 from .volume import Volume, check_voxel_count
 
 
@@ -46,15 +59,74 @@ def _npy_header(data: bytes) -> tuple[tuple[int, ...], np.dtype, bool, int]:
     return shape, dtype, fortran, start + hlen
 
 
+# NRRD field names compare without spaces and case ("data file", "datafile", "DATA FILE").
+_NRRD_FIELD = re.compile(rb"^([^:#][^:]*):")
+_NRRD_ENCODINGS = {
+    **{"raw": "raw", "ascii": "ascii", "text": "ascii", "txt": "ascii"},
+    **{"gzip": "gzip", "gz": "gzip", "bzip2": "bzip2", "bz2": "bzip2"},
+}
+
+
+def _refuse_detached_data(data: bytes) -> None:
+    """Refuse an NRRD header that points at another file for its data (before pynrrd sees it)."""
+    for line in io.BytesIO(data):
+        line = line.rstrip(b"\r\n")
+        if not line.strip():
+            break  # the blank line that ends the header
+        m = _NRRD_FIELD.match(line)
+        if m and re.sub(rb"\s+", b"", m.group(1)).lower() == b"datafile":
+            raise VolumeFileError("the NRRD header names a detached data file ('data file'); upload an NRRD file with its data attached")
+
+
 def _nrrd_header(data: bytes) -> dict:
     try:
         import nrrd
     except ImportError:  # pragma: no cover - pynrrd is a dependency
         raise VolumeFileError("NRRD grids need the pynrrd package (pip install pynrrd)") from None
+    _refuse_detached_data(data)
     try:
         return nrrd.read_header(io.BytesIO(data))
     except Exception as e:
         raise VolumeFileError(f"cannot parse the NRRD header: {e}") from None
+
+
+def _read_nrrd(data: bytes, dims: tuple[int, int, int]) -> np.ndarray:
+    """The NRRD grid as [z, y, x], compressed data inflated no further than the grid's size."""
+    import nrrd
+    from nrrd.reader import _determine_datatype
+
+    _refuse_detached_data(data)
+    stream = io.BytesIO(data)
+    try:
+        header = nrrd.read_header(stream)
+        dtype = _determine_datatype(header)
+    except Exception as e:
+        raise VolumeFileError(f"cannot read the NRRD data: {e}") from None
+    given = str(header.get("encoding", ""))
+    encoding = _NRRD_ENCODINGS.get(given.lower())
+    if encoding is None:
+        raise VolumeFileError(f"the NRRD encoding {given!r} is not supported (raw, ascii, gzip or bzip2)")
+    if encoding in ("gzip", "bzip2"):
+        expected = math.prod(dims) * dtype.itemsize
+        byte_skip = int(header.get("byteskip", header.get("byte skip", 0)))
+        line_skip = int(header.get("lineskip", header.get("line skip", 0)))
+        if byte_skip < -1 or line_skip < 0:
+            raise VolumeFileError("the NRRD byte skip or line skip is negative")
+        for _ in range(line_skip):
+            stream.readline()
+        try:
+            raw = inflate(stream.read(), encoding, expected + max(byte_skip, 0))
+        except (TooLarge, Corrupt) as e:
+            raise VolumeFileError(f"the NRRD data: {e}") from None
+        raw = raw[len(raw) - expected :] if byte_skip == -1 else raw[byte_skip:]
+        for k in ("byteskip", "byte skip", "lineskip", "line skip"):
+            header.pop(k, None)
+        header["encoding"] = "raw"
+        stream = io.BytesIO(raw)
+    try:
+        return nrrd.read_data(header, stream, index_order="C")
+    except Exception as e:
+        raise VolumeFileError(f"cannot read the NRRD data: {e}") from None
 
 
 def grid_dims(data: bytes, volume: Volume) -> tuple[int, int, int]:
@@ -65,12 +137,19 @@ def grid_dims(data: bytes, volume: Volume) -> tuple[int, int, int]:
         shape = _npy_header(data)[0]
         if len(shape) != 3:
             raise VolumeFileError(f"the .npy array has shape {shape}; a volume needs 3 dimensions (nz, ny, nx)")
+        _positive(shape, "the .npy array's shape")
         return shape[2], shape[1], shape[0]
     header = _nrrd_header(data)
     sizes = [int(n) for n in header.get("sizes", [])]
     if len(sizes) != 3:
         raise VolumeFileError(f"the NRRD file has sizes {sizes}; a volume needs 3 dimensions (x, y, z)")
+    _positive(sizes, "the NRRD sizes")
     return sizes[0], sizes[1], sizes[2]
+
+
+def _positive(dims, what: str) -> None:
+    if any(n < 1 for n in dims):
+        raise VolumeFileError(f"{what} {tuple(dims)} has a dimension < 1")
 
 
 def load_grid(data: bytes, volume: Volume, max_voxels: int | None = None) -> np.ndarray:
@@ -89,22 +168,18 @@ def load_grid(data: bytes, volume: Volume, max_voxels: int | None = None) -> np.
             raise VolumeFileError(f"the raw file has {len(data)} bytes; dims {nx}x{ny}x{nz} of {volume.dtype} need {expected}")
         grid = np.frombuffer(data, dtype=dt).reshape(nz, ny, nx)
     elif volume.format == "npy":
-        _, dtype, _, _ = _npy_header(data)
+        _, dtype, _, offset = _npy_header(data)
         if dtype.kind not in _REAL_KINDS or dtype.hasobject:
             raise VolumeFileError(f"the .npy array has dtype {dtype}; a volume needs real numbers")
+        need = nx * ny * nz * dtype.itemsize
+        if len(data) - offset != need:  # before numpy allocates the array its header promises
+            raise VolumeFileError(f"the .npy data has {len(data) - offset} bytes; shape {(nz, ny, nx)} of {dtype} needs {need}")
         try:
             grid = np.load(io.BytesIO(data), allow_pickle=False)
         except Exception as e:
             raise VolumeFileError(f"cannot read the .npy array: {e}") from None
     else:
-        import nrrd
-
-        stream = io.BytesIO(data)
-        try:
-            header = nrrd.read_header(stream)
-            grid = nrrd.read_data(header, stream, index_order="C")
-        except Exception as e:
-            raise VolumeFileError(f"cannot read the NRRD data: {e}") from None
+        grid = _read_nrrd(data, dims)
         if grid.dtype.kind not in _REAL_KINDS:
             raise VolumeFileError(f"the NRRD file has type {grid.dtype}; a volume needs real numbers")
         if grid.shape != (nz, ny, nx):
@@ -116,14 +191,9 @@ def load_grid(data: bytes, volume: Volume, max_voxels: int | None = None) -> np.
 
 
 def grid_problem(data: bytes, volume: Volume, max_voxels: int) -> str | None:
-    """Why the grid in ``data`` cannot be used (headers and sizes only), or None."""
+    """Why the grid in ``data`` cannot be used, or None: the whole grid is read (bounded) as a worker reads it."""
     try:
-        dims = grid_dims(data, volume)
-        check_voxel_count(dims, max_voxels, "grid")
-    except ValueError as e:
+        load_grid(data, volume, max_voxels)
+    except VolumeFileError as e:
         return str(e)
-    if volume.format == "raw":
-        need = dims[0] * dims[1] * dims[2] * np.dtype(volume.dtype).itemsize
-        if len(data) != need:
-            return f"the raw file has {len(data)} bytes; dims {dims[0]}x{dims[1]}x{dims[2]} of {volume.dtype} need {need}"
     return None

@@ -1,0 +1,128 @@
+"""What the API knows of the uploaded assets a scene names: each one read completely, as a worker reads it.
+
+The scene contract cannot know whether an asset hash names a file that parses,
+so the API reads every asset a job names before the job is accepted, with the
+same loaders a worker uses (`service.scene.meshfile`, `volumefile`,
+`texturefile`) and their bounds: a mesh must parse, hold triangles and keep its
+vertices within ``max_coordinate``; a grid must decode to its stated size
+(compressed data inflated no further) and hold finite values, and never name
+another file; an image must decode completely (a truncated PNG or JPEG is
+refused) within ``max_texture_texels``. So nothing a worker would fail on
+reaches one.
+
+A fact is a count (a mesh's triangles, an image's texels) or the reason the
+asset cannot be used. Assets are content-addressed and immutable, so facts are
+cached per (sha256, how it is read) in a small LRU: a second job with the same
+assets costs no second decode.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from .scene import Scene
+from .scene.limits import Limits
+from .scene.meshfile import MeshFileError, load_mesh
+from .scene.shapes import Mesh
+from .scene.texturefile import texture_problem
+from .scene.textures import ImageTexture
+from .scene.volumefile import grid_problem
+from .storage import Storage
+
+CACHE_SIZE = 256
+
+
+@dataclass(frozen=True)
+class Fact:
+    count: int = 0  # triangles of a mesh, texels of an image (0 for a grid)
+    problem: str | None = None
+
+
+class AssetChecks:
+    """Checks the assets a scene names against one farm's storage and limits."""
+
+    def __init__(self, storage: Storage, limits: Limits):
+        self.storage = storage
+        self.limits = limits
+        self._facts: OrderedDict[tuple, Fact] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def problems(self, scene: Scene) -> list[str]:
+        """What the scene contract cannot know: the assets it names exist here and read as a worker reads them."""
+        errors = [
+            f"shapes[{i}].file: a farm scene names meshes by asset sha256; upload the file (clfarm submit does) and set asset"
+            for i, _ in scene.file_refs()
+        ]
+        if scene.volume_file_ref() is not None:
+            errors.append(
+                "volume.file: a farm scene names volume grids by asset sha256; upload the file (clfarm submit does) and set asset"
+            )
+        errors += [
+            f"{where}.file: a farm scene names texture images by asset sha256; upload the file (clfarm submit does) and set asset"
+            for where, _, _ in scene.texture_file_refs()
+        ]
+        triangles = scene.inline_triangle_count()
+        for i, shape in enumerate(scene.shapes):
+            if isinstance(shape, Mesh) and shape.asset:
+                fmt = shape.format or "obj"
+                fact = self._fact(f"shapes[{i}].asset", shape.asset, ("mesh", fmt), errors, lambda sha, fmt=fmt: self._mesh(sha, fmt))
+                triangles += fact.count if fact else 0
+        vol, max_voxels = scene.volume, self.limits.max_volume_voxels
+        if vol is not None and vol.asset:
+            key = ("grid", vol.format, vol.dims, vol.dtype, vol.byte_order)
+            self._fact("volume.asset", vol.asset, key, errors, lambda sha: Fact(problem=grid_problem(self._bytes(sha), vol, max_voxels)))
+        texels, counted = 0, set()
+        for where, _, texture in scene.textures():
+            if isinstance(texture, ImageTexture) and texture.asset:
+                fmt = texture.format or "png"
+                fact = self._fact(f"{where}.asset", texture.asset, ("image", fmt), errors, lambda sha, fmt=fmt: self._image(sha, fmt))
+                if fact and (texture.asset, texture.colorspace) not in counted:  # decoded once per image, as workers do
+                    counted.add((texture.asset, texture.colorspace))
+                    texels += fact.count
+        limit = self.limits.max_triangles
+        if triangles > limit and not errors:
+            errors.append(f"shapes: {triangles} triangles exceed the limit max_triangles={limit}")
+        texel_limit = self.limits.max_texture_texels
+        if texels > texel_limit and not errors:
+            errors.append(f"materials: the textures' {texels} texels exceed the limit max_texture_texels={texel_limit}")
+        return errors
+
+    # -- one asset ---------------------------------------------------------------------
+    def _fact(self, where: str, sha: str, how: tuple, errors: list[str], read: Callable[[str], Fact]) -> Fact | None:
+        """The asset's fact (cached), or None with the reason appended to ``errors``."""
+        if not self.storage.has_asset(sha):
+            errors.append(f"{where}: unknown asset {sha} (upload it with POST /v1/assets)")
+            return None
+        key = (sha, *how)
+        with self._lock:
+            fact = self._facts.get(key)
+            if fact is not None:
+                self._facts.move_to_end(key)
+        if fact is None:
+            fact = read(sha)
+            with self._lock:
+                self._facts[key] = fact
+                while len(self._facts) > CACHE_SIZE:
+                    self._facts.popitem(last=False)
+        if fact.problem is not None:
+            errors.append(f"{where}: {fact.problem}")
+            return None
+        return fact
+
+    def _bytes(self, sha: str) -> bytes:
+        return self.storage.asset_bytes(sha)
+
+    def _mesh(self, sha: str, fmt: str) -> Fact:
+        try:
+            mesh = load_mesh(self._bytes(sha), fmt, max_coordinate=self.limits.max_coordinate)
+        except MeshFileError as e:
+            return Fact(problem=str(e))
+        return Fact(count=int(mesh.faces.shape[0]))
+
+    def _image(self, sha: str, fmt: str) -> Fact:
+        # Read in place from storage: the file is decoded where it lies, not copied.
+        texels, problem = texture_problem(self.storage.asset_path(sha), fmt, self.limits.max_texture_texels)
+        return Fact(count=texels, problem=problem)

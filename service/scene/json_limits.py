@@ -1,0 +1,85 @@
+"""Limits checked on the parsed JSON, before any model is built.
+
+Building the pydantic models of a scene costs time in proportion to its size:
+100,001 spheres took seconds of API CPU only to be refused for being too
+many. So what the limits bound is counted first on the plain document that
+``json.loads`` returned, in one cheap pass: the nesting depth
+(``max_json_depth``; a scene 1,000 levels deep would otherwise reach Python's
+recursion limit), the shapes, spheres, lights, inline triangles and vertices,
+and the voxels a raw volume's ``dims`` state. A document over a limit is
+refused with the same messages the models would give, and no model is built.
+
+The pass is tolerant: a part of the wrong type is skipped here and reported by
+the models. Counts that need the assets (their triangles, voxels and texels)
+are the API's, once the scene parses (`service.submission`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from .limits import Limits
+
+_TRIANGLES_OF = {"rectangle": 2, "quad": 2, "box": 12}
+
+
+def depth_message(max_depth: int) -> str:
+    return f"scene: nested deeper than {max_depth} levels of arrays and objects (the limit max_json_depth)"
+
+
+def json_depth_problem(data: Any, max_depth: int) -> str | None:
+    """Why ``data`` is nested too deep, or None; iterative, so it never recurses itself."""
+    stack: list[tuple[Any, int]] = [(data, 1)]
+    while stack:
+        node, depth = stack.pop()
+        if depth > max_depth:
+            return depth_message(max_depth)
+        if isinstance(node, dict):
+            stack.extend((v, depth + 1) for v in node.values() if isinstance(v, (dict, list)))
+        elif isinstance(node, list):
+            stack.extend((v, depth + 1) for v in node if isinstance(v, (dict, list)))
+    return None
+
+
+def count_problems(data: Any, limits: Limits) -> list[str]:
+    """The limits the document exceeds, counted on the JSON (empty when none, or when it is not an object)."""
+    if not isinstance(data, dict):
+        return []
+    errors: list[str] = []
+    shapes = data.get("shapes")
+    if isinstance(shapes, list):
+        if len(shapes) > limits.max_shapes:
+            errors.append(f"shapes: {len(shapes)} shapes exceed the limit max_shapes={limits.max_shapes}")
+        spheres = triangles = 0
+        for i, shape in enumerate(shapes):
+            if not isinstance(shape, dict):
+                continue
+            kind = shape.get("type")
+            if kind == "sphere":
+                spheres += 1
+            elif kind == "mesh":
+                vertices, indices = shape.get("vertices"), shape.get("indices")
+                if isinstance(vertices, list) and len(vertices) > limits.max_inline_vertices:
+                    errors.append(
+                        f"shapes[{i}].vertices: {len(vertices)} exceeds the limit max_inline_vertices={limits.max_inline_vertices}"
+                    )
+                if isinstance(indices, list):
+                    triangles += len(indices)
+            else:
+                triangles += _TRIANGLES_OF.get(kind, 0) if isinstance(kind, str) else 0
+        if spheres > limits.max_spheres:
+            errors.append(f"shapes: {spheres} spheres exceed the limit max_spheres={limits.max_spheres}")
+        if triangles > limits.max_triangles:
+            errors.append(f"shapes: {triangles} triangles exceed the limit max_triangles={limits.max_triangles}")
+    lights = data.get("lights")
+    if isinstance(lights, list) and len(lights) > limits.max_lights:
+        errors.append(f"lights: {len(lights)} lights exceed the limit max_lights={limits.max_lights}")
+    volume = data.get("volume")
+    dims = volume.get("dims") if isinstance(volume, dict) else None
+    if isinstance(dims, list) and len(dims) == 3 and all(type(n) is int and n >= 1 for n in dims):
+        n = math.prod(dims)
+        if n > limits.max_volume_voxels:
+            shape = "x".join(str(d) for d in dims)
+            errors.append(f"volume.dims: {shape} = {n} voxels exceed the limit max_volume_voxels={limits.max_volume_voxels}")
+    return errors

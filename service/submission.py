@@ -1,0 +1,136 @@
+"""Submitting a job: the use case behind ``POST /v1/jobs``, kept out of the route.
+
+`Submission.submit` takes the raw body and does, in order, what makes a job:
+
+1. a client over ``max_queued_jobs_per_client`` is refused first (429), so it
+   costs no validation;
+2. the scene is validated completely (`service.scene.validate_scene`): depth
+   and counts on the parsed JSON before any model is built, then the models in
+   strict mode;
+3. every asset it names is read as a worker would read it (`asset_checks`);
+4. the scene is stored, split into tasks and enqueued, under a lock that
+   counts the client's jobs again, so one API process never lets a client past
+   its limit; an idempotency key (``client_token``) that names an earlier job
+   returns that job (or 409 when the scene or priority differ).
+
+A refusal is a `Refused` carrying the HTTP status and the messages that name
+the fields; the route turns it into its error body. Nothing invalid is stored
+or enqueued, so nothing invalid reaches a worker. One `Submission` serves one
+farm; it holds the asset checks' cache and the submit lock.
+"""
+
+from __future__ import annotations
+
+import secrets
+import threading
+from dataclasses import dataclass
+
+from .asset_checks import AssetChecks
+from .jobs import JobStage, JobState, SubmitResult
+from .protocol.queue import Queue, Stage
+from .scene import Scene, SceneError, tile_grid, validate_scene
+from .settings import Settings
+from .storage import Storage
+
+
+class Refused(Exception):
+    """A submit that is refused: ``status`` (409, 422, 429), ``detail`` and field-naming ``errors``."""
+
+    def __init__(self, status: int, detail: str, errors: list[str] | None = None, headers: dict | None = None):
+        self.status = status
+        self.detail = detail
+        self.errors = errors
+        self.headers = headers
+        super().__init__(detail)
+
+
+@dataclass
+class Submitted:
+    result: SubmitResult
+    location: str | None  # the new job's URL; None when an idempotency key named an earlier job
+
+
+class Submission:
+    def __init__(self, settings: Settings, queue: Queue, storage: Storage):
+        self.settings = settings
+        self.queue = queue
+        self.storage = storage
+        self.assets = AssetChecks(storage, settings.limits)
+        # Count and submit under one lock, so that one API process never lets a client past its limit.
+        self._owner_lock = threading.Lock()
+
+    def submit(self, body: bytes, priority: int, client_token: str | None, owner: str) -> Submitted:
+        if not body.strip():
+            raise Refused(422, "body: a scene (JSON) is required")
+        self._check_queued_limit(owner)  # early: a client over its limit costs no validation
+        scene = self.validate(body)
+        tiles = tile_grid(scene.film)
+        job_id = secrets.token_hex(6)
+        self.storage.put_scene(job_id, scene.canonical_json())
+        fields = {
+            "name": scene.name,
+            "scene_sha256": scene.sha256(),
+            "width": scene.film.width,
+            "height": scene.film.height,
+            "spp": scene.integrator.spp,
+            "tile_size": scene.film.tile_size,
+            "owner": owner,
+        }
+        stages, n_photon = stages_of(scene, len(tiles), fields)
+        with self._owner_lock:
+            self._check_queued_limit(owner)
+            jid, created = self.queue.submit(job_id, priority=priority, stages=stages, fields=fields, client_token=client_token)
+            if created:
+                self.queue.own(jid, owner)
+        if not created:
+            self.storage.delete_job(job_id)
+            existing = self.queue.get_job(jid, tiles=False)
+            if existing is None:
+                raise Refused(404, f"job {jid} not found")
+            if existing.scene_sha256 != fields["scene_sha256"] or existing.priority != priority:
+                raise Refused(409, f"client_token: already used by job {jid} for a different scene or priority")
+            n_existing = existing.photon_counts.total if existing.photon_counts else 0
+            result = SubmitResult(id=jid, state=existing.state, tiles=existing.counts.total, photon_tasks=n_existing, created=False)
+            return Submitted(result, None)
+        result = SubmitResult(id=jid, state=JobState.queued, tiles=len(tiles), photon_tasks=n_photon, created=True)
+        return Submitted(result, f"/v1/jobs/{jid}")
+
+    def validate(self, body: bytes) -> Scene:
+        """The scene in ``body``, checked completely (contract and assets), or `Refused` (422)."""
+        try:
+            text = body.decode("utf-8")  # JSON is UTF-8; json.loads would raise UnicodeDecodeError (a 500)
+        except UnicodeDecodeError as e:
+            raise Refused(422, "the scene is invalid", [f"body: not UTF-8 text (byte {e.start}: {e.reason})"]) from None
+        try:
+            scene = validate_scene(text, self.settings.limits)
+        except SceneError as e:
+            raise Refused(422, "the scene is invalid", e.messages) from None
+        errors = self.assets.problems(scene)
+        if errors:
+            raise Refused(422, "the scene is invalid", errors)
+        return scene
+
+    def _check_queued_limit(self, owner: str) -> None:
+        limit = self.settings.max_queued_jobs_per_client
+        active = self.queue.active_jobs_of(owner)
+        if active >= limit:
+            raise Refused(
+                429,
+                f"max_queued_jobs_per_client: this client has {active} queued or running jobs, the limit is {limit}; "
+                "wait for some to finish or cancel them",
+                headers={"Retry-After": "5"},
+            )
+
+
+def stages_of(scene: Scene, n_tiles: int, fields: dict) -> tuple[list[Stage], int]:
+    """The job's task kinds: a photon job's gather tiles wait on its passes x photon_tasks photon tasks."""
+    integ = scene.integrator
+    if integ.type != "photon":
+        return [Stage("tile", n_tiles, JobStage.tiles.value)], 0
+    n_photon = integ.passes * integ.photon_tasks
+    fields["photon_chunks"] = integ.photon_tasks
+    fields["photon_passes"] = integ.passes
+    return [
+        Stage("photon", n_photon, JobStage.photons.value),
+        Stage("tile", n_tiles, JobStage.gather.value, after="photon"),
+    ], n_photon
