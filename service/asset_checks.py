@@ -22,6 +22,7 @@ import threading
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 
 from .scene import Scene
 from .scene.limits import Limits
@@ -29,6 +30,7 @@ from .scene.meshfile import MeshFileError, load_mesh
 from .scene.shapes import Mesh
 from .scene.texturefile import texture_problem
 from .scene.textures import ImageTexture
+from .scene.volume import Volume
 from .scene.volumefile import grid_problem
 from .storage import Storage
 
@@ -67,18 +69,18 @@ class AssetChecks:
         triangles = scene.inline_triangle_count()
         for i, shape in enumerate(scene.shapes):
             if isinstance(shape, Mesh) and shape.asset:
-                fmt = shape.format or "obj"
-                fact = self._fact(f"shapes[{i}].asset", shape.asset, ("mesh", fmt), errors, lambda sha, fmt=fmt: self._mesh(sha, fmt))
+                mesh_format = shape.format or "obj"
+                fact = self._fact(f"shapes[{i}].asset", shape.asset, ("mesh", mesh_format), errors, partial(self._mesh, fmt=mesh_format))
                 triangles += fact.count if fact else 0
-        vol, max_voxels = scene.volume, self.limits.max_volume_voxels
+        vol = scene.volume
         if vol is not None and vol.asset:
             key = ("grid", vol.format, vol.dims, vol.dtype, vol.byte_order)
-            self._fact("volume.asset", vol.asset, key, errors, lambda sha: Fact(problem=grid_problem(self._bytes(sha), vol, max_voxels)))
+            self._fact("volume.asset", vol.asset, key, errors, partial(self._grid, volume=vol))
         texels, counted = 0, set()
         for where, _, texture in scene.textures():
             if isinstance(texture, ImageTexture) and texture.asset:
-                fmt = texture.format or "png"
-                fact = self._fact(f"{where}.asset", texture.asset, ("image", fmt), errors, lambda sha, fmt=fmt: self._image(sha, fmt))
+                image_format = texture.format or "png"
+                fact = self._fact(f"{where}.asset", texture.asset, ("image", image_format), errors, partial(self._image, fmt=image_format))
                 if fact and (texture.asset, texture.colorspace) not in counted:  # decoded once per image, as workers do
                     counted.add((texture.asset, texture.colorspace))
                     texels += fact.count
@@ -121,6 +123,9 @@ class AssetChecks:
         except MeshFileError as e:
             return Fact(problem=str(e))
         return Fact(count=int(mesh.faces.shape[0]))
+
+    def _grid(self, sha: str, volume: Volume) -> Fact:
+        return Fact(problem=grid_problem(self._bytes(sha), volume, self.limits.max_volume_voxels))
 
     def _image(self, sha: str, fmt: str) -> Fact:
         # Read in place from storage: the file is decoded where it lies, not copied.

@@ -2,10 +2,10 @@
 
 Building the pydantic models of a scene costs time in proportion to its size:
 100,001 spheres took seconds of API CPU only to be refused for being too
-many. So what the limits bound is counted first on the plain document that
-``json.loads`` returned, in one cheap pass: the nesting depth
-(``max_json_depth``; a scene 1,000 levels deep would otherwise reach Python's
-recursion limit), the shapes, spheres, lights, inline triangles and vertices,
+many. So what the limits bound is counted first, in cheap passes: the nesting
+depth (``max_json_depth``; a scene 1,000 levels deep would otherwise reach
+Python's recursion limit) on the JSON text, then, on the plain document that
+``json.loads`` returned, the shapes, spheres, lights, inline triangles and vertices,
 and the voxels a raw volume's ``dims`` state. A document over a limit is
 refused with the same messages the models would give, and no model is built.
 
@@ -17,29 +17,44 @@ are the API's, once the scene parses (`service.submission`).
 from __future__ import annotations
 
 import math
+import re
 from typing import Any
+
+import numpy as np
 
 from .limits import Limits
 
 _TRIANGLES_OF = {"rectangle": 2, "quad": 2, "box": 12}
+
+# Every byte but brackets and quotes (what the depth count needs of a JSON text).
+_NOT_STRUCTURE = bytes(b for b in range(256) if b not in b'[]{}"')
+_STRINGS = re.compile(rb'"[^"]*"')
 
 
 def depth_message(max_depth: int) -> str:
     return f"scene: nested deeper than {max_depth} levels of arrays and objects (the limit max_json_depth)"
 
 
-def json_depth_problem(data: Any, max_depth: int) -> str | None:
-    """Why ``data`` is nested too deep, or None; iterative, so it never recurses itself."""
-    stack: list[tuple[Any, int]] = [(data, 1)]
-    while stack:
-        node, depth = stack.pop()
-        if depth > max_depth:
-            return depth_message(max_depth)
-        if isinstance(node, dict):
-            stack.extend((v, depth + 1) for v in node.values() if isinstance(v, (dict, list)))
-        elif isinstance(node, list):
-            stack.extend((v, depth + 1) for v in node if isinstance(v, (dict, list)))
-    return None
+def json_depth(text: str) -> int:
+    """The deepest nesting of arrays and objects in ``text``, which must be valid JSON.
+
+    Counted on the text, not the parsed tree (a walk over 2 million vertex lists is
+    seconds of Python): escapes are dropped (``\\\\`` pairs first, then ``\\"``), so
+    every string is a plain ``"..."`` that a regular expression removes; what is left
+    of the brackets is summed (+1 to open, -1 to close) and its running maximum taken.
+    """
+    text = text.replace("\\\\", "").replace('\\"', "")
+    residue = _STRINGS.sub(b"", text.encode("utf-8").translate(None, _NOT_STRUCTURE))
+    residue = residue.translate(None, b'"')
+    if not residue:
+        return 0
+    steps = np.frombuffer(residue, np.uint8)
+    return int(np.cumsum(np.where((steps == 0x5B) | (steps == 0x7B), 1, -1), dtype=np.int64).max())
+
+
+def json_depth_problem(text: str, max_depth: int) -> str | None:
+    """Why the valid JSON ``text`` is nested too deep, or None."""
+    return depth_message(max_depth) if json_depth(text) > max_depth else None
 
 
 def count_problems(data: Any, limits: Limits) -> list[str]:

@@ -162,14 +162,14 @@ def validate_scene(data: Any, limits: Limits = DEFAULT_LIMITS) -> Scene:
             raise SceneError([f"scene is not valid JSON: {e.msg} at line {e.lineno} column {e.colno}"]) from None
         except RecursionError:
             raise SceneError([depth_message(limits.max_json_depth)]) from None
-        problem = json_depth_problem(data, limits.max_json_depth)
     else:
-        problem = json_depth_problem(data, limits.max_json_depth)
-        if problem is None:
-            try:
-                text = json.dumps(data)
-            except (TypeError, ValueError) as e:
-                raise SceneError([f"scene is not a JSON document: {e}"]) from None
+        try:
+            text = json.dumps(data)
+        except RecursionError:
+            raise SceneError([depth_message(limits.max_json_depth)]) from None
+        except (TypeError, ValueError) as e:
+            raise SceneError([f"scene is not a JSON document: {e}"]) from None
+    problem = json_depth_problem(text, limits.max_json_depth)
     if problem is not None:
         raise SceneError([problem])
     if not isinstance(data, dict):

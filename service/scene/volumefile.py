@@ -132,7 +132,7 @@ def _read_nrrd(data: bytes, dims: tuple[int, int, int]) -> np.ndarray:
 def grid_dims(data: bytes, volume: Volume) -> tuple[int, int, int]:
     """(nx, ny, nz) of the grid in ``data``, reading headers only."""
     if volume.format == "raw":
-        return tuple(int(n) for n in volume.dims)  # type: ignore[return-value]
+        return tuple(int(n) for n in volume.dims)  # type: ignore[return-value, union-attr]
     if volume.format == "npy":
         shape = _npy_header(data)[0]
         if len(shape) != 3:
