@@ -200,3 +200,10 @@ def test_a_ply_whose_header_claims_more_than_it_holds_is_refused(http):
         "property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n"
     )
     refused(http, mesh_scene(upload(http, head.encode() + bytes(64)), "ply"), "shapes[3].asset", "PLY")
+
+
+def test_a_npy_header_longer_than_numpy_reads_is_refused_before_it_is_parsed():
+    header = ("{'descr': '<f4', 'fortran_order': False, 'shape': (2, 2, 2), }" + " " * 60_000 + "\n").encode()
+    data = b"\x93NUMPY\x02\x00" + len(header).to_bytes(4, "little") + header + bytes(32)
+    with pytest.raises(VolumeFileError, match="header is 60"):
+        load_grid(data, NPY_VOLUME)

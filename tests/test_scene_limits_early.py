@@ -132,6 +132,10 @@ def test_an_int_where_a_float_is_expected_is_fine():
             lambda d: d["shapes"][1]["transform"].append({"translate": [0, 0, 1e9]}),
             "shapes[1].transform[2].translate[2]: 1e+09 is beyond the limit max_coordinate=1000000",
         ),
+        (
+            lambda d: d["shapes"][0].update(transform=[{"scale": 1000}] * 3),
+            "shapes[0].transform: the steps compose to a matrix entry of 1e+09, beyond the limit max_coordinate=1000000",
+        ),
     ],
 )
 def test_coordinates_are_bounded(http, edit, needle):

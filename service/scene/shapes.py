@@ -27,7 +27,7 @@ from pydantic import Discriminator, Field, Tag, ValidationInfo, model_validator
 
 from .limits import limits_of
 from .materials import Material
-from .transforms import TransformStep, compose
+from .transforms import Transform, compose
 from .types import RGB, ContractModel, Sha256, Vec3, external_format
 
 
@@ -39,7 +39,7 @@ class ShapeBase(ContractModel):
     emission: RGB | None = Field(default=None, description="emitted radiance; makes the shape an area light")
     emission_two_sided: bool = False
     flip_normals: bool = False
-    transform: list[TransformStep] | None = Field(default=None, description="steps applied in order")
+    transform: Transform | None = Field(default=None, description="steps applied in order")
     name: str | None = Field(default=None, max_length=200)
 
     def matrix(self) -> np.ndarray:

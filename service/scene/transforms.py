@@ -18,8 +18,9 @@ import math
 from typing import Annotated
 
 import numpy as np
-from pydantic import AfterValidator, BeforeValidator, Discriminator, Field, Tag
+from pydantic import AfterValidator, BeforeValidator, Discriminator, Field, Tag, ValidationInfo
 
+from .limits import limits_of
 from .types import ContractModel, Vec3, broadcast_scalar
 
 
@@ -139,6 +140,21 @@ def compose(steps: list[TransformStep] | None) -> np.ndarray:
     for step in steps or []:
         m = step_matrix(step) @ m
     return m
+
+
+def _bounded_composition(steps: list, info: ValidationInfo) -> list:
+    """The composed matrix stays within ``max_coordinate``: 100 steps of scale 1e6 are not a transform."""
+    bound = limits_of(info).max_coordinate
+    with np.errstate(all="ignore"):
+        m = compose(steps)
+    worst = float(np.max(np.abs(m))) if np.all(np.isfinite(m)) else math.inf
+    if worst > bound:
+        raise ValueError(f"the steps compose to a matrix entry of {worst:g}, beyond the limit max_coordinate={bound}")
+    return steps
+
+
+Transform = Annotated[list[TransformStep], AfterValidator(_bounded_composition)]
+"""Transform steps, applied in order; their composed matrix's entries are bounded by ``max_coordinate``."""
 
 
 def normal_matrix(m: np.ndarray) -> np.ndarray:

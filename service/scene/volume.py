@@ -60,7 +60,7 @@ import numpy as np
 from pydantic import Discriminator, Field, Tag, ValidationInfo, model_validator
 
 from .limits import limits_of
-from .transforms import TransformStep, compose
+from .transforms import Transform, compose
 from .types import ContractModel, Sha256, Vec3, external_format
 
 # A ray may take at most this many steps through the bounds (diagonal / step):
@@ -200,7 +200,7 @@ class Volume(ContractModel):
     )
     byte_order: Literal["little", "big"] = Field(default="little", description="raw only")
     bounds: Bounds = Field(default_factory=Bounds, description="object-space box the grid fills")
-    transform: list[TransformStep] | None = Field(default=None, description="steps applied in order")
+    transform: Transform | None = Field(default=None, description="steps applied in order")
     transfer: Transfer
     step: float = Field(gt=0.0, description="marching step, world units")
     reference_step: float = Field(default=1.0, gt=0.0, description="world length over which opacity a applies")

@@ -36,6 +36,7 @@ class VolumeFileError(ValueError):
 
 
 _REAL_KINDS = "biuf"
+_NPY_MAX_HEADER = 10_000
 
 
 def _npy_header(data: bytes) -> tuple[tuple[int, ...], np.dtype, bool, int]:
@@ -49,6 +50,8 @@ def _npy_header(data: bytes) -> tuple[tuple[int, ...], np.dtype, bool, int]:
         hlen, start = int.from_bytes(data[8:12], "little"), 12
     else:
         raise VolumeFileError(f"unsupported .npy version {major}")
+    if hlen > _NPY_MAX_HEADER:  # numpy's own reader stops at 10,000 bytes too
+        raise VolumeFileError(f"the .npy header is {hlen} bytes long, more than {_NPY_MAX_HEADER}")
     try:
         header = ast.literal_eval(data[start : start + hlen].decode("latin1"))
         shape = tuple(int(n) for n in header["shape"])
