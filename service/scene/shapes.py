@@ -27,7 +27,7 @@ from pydantic import Discriminator, Field, Tag, ValidationInfo, model_validator
 
 from .limits import limits_of
 from .materials import Material
-from .transforms import TransformStep, compose
+from .transforms import Transform, compose
 from .types import RGB, ContractModel, Sha256, Vec3, external_format
 
 
@@ -43,7 +43,7 @@ class ShapeBase(ContractModel):
     )
     emission_two_sided: bool = Field(default=False, description="emit from both sides; false: from the front side only")
     flip_normals: bool = Field(default=False, description="turn the front side (the normal, and the side that emits) around")
-    transform: list[TransformStep] | None = Field(default=None, description="object-to-world steps, applied in the order written")
+    transform: Transform | None = Field(default=None, description="object-to-world steps, applied in the order written")
     name: str | None = Field(default=None, max_length=200, description="a label for people; the renderer ignores it")
 
     def matrix(self) -> np.ndarray:
@@ -105,7 +105,10 @@ class Sphere(ShapeBase):
     radius: float = Field(default=1.0, gt=0.0, description="radius in object space (world units); `transform` may scale it uniformly")
 
     @model_validator(mode="after")
-    def _uniform_scale(self) -> Sphere:
+    def _uniform_scale(self, info: ValidationInfo) -> Sphere:
+        bound = limits_of(info).max_coordinate
+        if self.radius > bound:
+            raise ValueError(f"radius: {self.radius:g} is beyond the limit max_coordinate={bound} (world units)")
         m = self.matrix()[:3, :3]
         s = np.linalg.svd(m, compute_uv=False)
         if s.max() - s.min() > 1e-6 * s.max():
