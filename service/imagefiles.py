@@ -42,14 +42,3 @@ def image_bytes(write: Callable[[str], None], suffix: str) -> bytes:
         return Path(tmp).read_bytes()
     finally:
         os.unlink(tmp)
-
-
-def bytes_to_file(data: bytes, read: Callable[[str], object], suffix: str):
-    """`read(path)` of a temporary file holding `data`."""
-    fd, tmp = tempfile.mkstemp(suffix=suffix)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        return read(tmp)
-    finally:
-        os.unlink(tmp)

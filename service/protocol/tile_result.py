@@ -20,7 +20,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..imagefiles import bytes_to_file, image_bytes, write_image
+from ..imagefiles import image_bytes, write_image
+from ..scene.file_bytes import bytes_to_file
 from ..scene.tiles import Tile
 
 COLOR = ("R", "G", "B", "A")

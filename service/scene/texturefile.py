@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..imagefiles import bytes_to_file
+from .file_bytes import bytes_to_file
 
 
 class TextureFileError(ValueError):
