@@ -276,6 +276,7 @@ paths:
       tags:
       - jobs
       summary: List Jobs
+      description: 'The user''s own jobs (an admin''s: everyone''s), newest first.'
       operationId: list_jobs_v1_jobs_get
       security:
       - clientToken: []
@@ -1240,6 +1241,35 @@ paths:
       security:
       - clientToken: []
       - sessionCookie: []
+  /v1/me:
+    get:
+      tags:
+      - users
+      summary: Whoami
+      operationId: whoami_v1_me_get
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Me'
+        '401':
+          description: Unauthorized
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '403':
+          description: Forbidden
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+      security:
+      - clientToken: []
+      - workerToken: []
+      - sessionCookie: []
   /v1/jobs/{job_id}/scene:
     get:
       tags:
@@ -1415,6 +1445,13 @@ components:
           - type: string
           - type: 'null'
           title: Client Token
+          description: the idempotency key it was submitted with (one per user)
+        owner:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Owner
+          description: 'the user who submitted it (default: CLFARM_TOKEN, or from before users)'
         scene_sha256:
           type: string
           title: Scene Sha256
@@ -1563,6 +1600,31 @@ components:
       - failed
       - cancelled
       title: JobState
+    Me:
+      properties:
+        user:
+          type: string
+          title: User
+          description: 'the user''s name: from the tokens file, ''default'' (CLFARM_TOKEN) or ''worker'''
+        role:
+          type: string
+          title: Role
+          description: client (its own jobs and assets), admin (everyone's) or worker
+        auth:
+          type: boolean
+          title: Auth
+          description: 'false on a farm without tokens (open: everyone may do everything)'
+        jobs:
+          type: string
+          title: Jobs
+          description: 'whose jobs GET /v1/jobs lists: own, all, or none (the worker token lists none)'
+      type: object
+      required:
+      - user
+      - role
+      - auth
+      - jobs
+      title: Me
     PhotonTaskInfo:
       properties:
         index:
@@ -1632,6 +1694,18 @@ components:
           - type: 'null'
           title: Expires At
           description: when the cookie lapses (epoch seconds)
+        user:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: User
+          description: who signed in (the cookie carries this user)
+        role:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Role
+          description: client (their own jobs) or admin (all jobs)
       type: object
       required:
       - auth
@@ -3610,7 +3684,7 @@ components:
   securitySchemes:
     clientToken:
       type: http
-      description: 'CLFARM_TOKEN: submit, read, cancel'
+      description: 'a user''s token (CLFARM_TOKEN or the tokens file): submit, read, cancel'
       scheme: bearer
     sessionCookie:
       type: apiKey

@@ -94,7 +94,8 @@ class Job(BaseModel):
     name: str
     state: JobState
     priority: int
-    client_token: str | None = None
+    client_token: str | None = Field(default=None, description="the idempotency key it was submitted with (one per user)")
+    owner: str | None = Field(default=None, description="the user who submitted it (default: CLFARM_TOKEN, or from before users)")
     scene_sha256: str
     width: int
     height: int

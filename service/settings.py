@@ -36,6 +36,15 @@ class Settings(BaseSettings):
     redis_url: str | None = Field(default=None, description="redis://host:6379/0 or unix:///path/redis.sock")
     token: str | None = Field(default=None, description="client token sent to the API")
     worker_token: str | None = Field(default=None, description="worker token (claim tiles, upload results)")
+    tokens_file: Path | None = Field(
+        default=None,
+        description="TOML file of named users (token sha256 and role: client or admin; see service.users), "
+        "re-read by the API when it changes; CLFARM_TOKEN is then the user 'default'",
+    )
+    session_secret: str | None = Field(
+        default=None,
+        description="key of the dashboard's session cookies; default: a random key kept in Redis, shared by every API instance",
+    )
     data: Path = Field(default_factory=_default_data_dir, description="storage directory of the API / local farm")
 
     # -- API --------------------------------------------------------------------------
@@ -46,7 +55,7 @@ class Settings(BaseSettings):
         default=1000,
         ge=1,
         description="unfinished (queued or running) jobs one client may have (429 past it); "
-        "a client is its token, or its source address on a farm without tokens",
+        "a client is its user (its token), or its source address on a farm without tokens",
     )
     session_seconds: float = Field(default=3600.0, gt=0, description="lifetime of the dashboard's session cookie")
 

@@ -27,7 +27,8 @@ from farm_fixtures import REPO, start_farm, tiny_scene
 from service.api.deps import SESSION_COOKIE, make_session
 from service.api.openapi import document
 from service.localfarm import python_env
-from service.settings import Settings
+from service.protocol.queue import Queue, connect
+from service.users import DEFAULT_USER, User, token_sha256
 
 CLIENT, WORKER = "client-s3cret-0123", "worker-s3cret-4567"
 CUBE_OBJ = b"v -0.3 0 -0.3\nv 0.3 0 -0.3\nv 0 0.5 0.3\nv 0 0 0.3\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n"
@@ -224,13 +225,30 @@ def test_the_session_cookie_reads_but_never_writes(farm, client, job):
         assert browser.get(f"/v1/jobs/{job}/scene").status_code == 401, "the cookie is the client's, for client reads"
     assert client.get(f"/v1/jobs/{job}").json()["state"] == "cancelled"
 
-    settings = Settings(token=CLIENT, worker_token=WORKER)
-    expired, _ = make_session(settings, now=time.time() - 7200)
-    other, _ = make_session(Settings(token="another farm's token"))
+    key = Queue(connect(farm.redis_url)).session_secret()  # the farm's own key: only the expiry is wrong
+    default = User(DEFAULT_USER, frozenset({"client"}), token_sha256(CLIENT))
+    assert make_session(key, default, 60)[0].split(".")[1] == DEFAULT_USER
+    expired, _ = make_session(key, default, 3600, now=time.time() - 7200)
+    other, _ = make_session(b"another farm's key", default, 3600)
+    rotated, _ = make_session(key, User(DEFAULT_USER, frozenset({"client"}), token_sha256("the token before")), 3600)
     tampered = value[:-1] + ("0" if value[-1] != "0" else "1")
     future = value.split(".")
-    future[1] = str(int(future[1]) + 86400)  # a later expiry under the old MAC
-    for bad in (expired, other, tampered, ".".join(future), "v1..", "garbage", "v1.99999999999999999999.00"):
+    future[2] = str(int(future[2]) + 86400)  # a later expiry under the old MAC
+    renamed = value.replace(f"v2.{DEFAULT_USER}.", "v2.worker.")  # another user under this user's MAC
+    v1 = "v1." + value.split(".", 2)[2]  # the format from before users
+    bad_cookies = (
+        expired,
+        other,
+        rotated,
+        tampered,
+        ".".join(future),
+        renamed,
+        v1,
+        "v2...",
+        "garbage",
+        "v2.default.99999999999999999999.00",
+    )
+    for bad in bad_cookies:
         with http(farm, Cookie=f"{SESSION_COOKIE}={bad}") as c:
             assert c.get("/v1/jobs").status_code == 401, bad
 

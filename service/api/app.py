@@ -28,7 +28,7 @@ from ..settings import Settings, get_settings
 from ..storage import Storage
 from .assembly import Assembler
 from .deps import ApiError, Farm
-from .routes import assets, dashboard, events, health, jobs, metrics, photons, results, workers
+from .routes import assets, dashboard, events, health, jobs, me, metrics, photons, results, workers
 
 log = logging.getLogger("clfarm.api")
 
@@ -131,7 +131,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.farm = farm
     _install_error_handlers(app)
-    for module in (assets, jobs, results, photons, events, workers, health, metrics):
+    for module in (assets, jobs, results, photons, events, workers, health, metrics, me):
         app.include_router(module.router)
     app.include_router(jobs.reader_router)
     app.include_router(dashboard.session_router)

@@ -66,8 +66,13 @@ Keys (prefix ``p``, default ``clfarm``)::
     p:job:<id>:log             LIST of worker log lines (failures)
     p:job:<id>:workerfails     HASH worker → failed tiles; p:job:<id>:blocklist SET
     p:job:<id>:finalize        STRING guard: "assembling" (with TTL) or "done"
-    p:token:<client token>     STRING job id (idempotent submit)
+    p:idem:<user>:<token>      STRING job id (idempotent submit: a client token is per user); p:token:<token>
+                               the same from before users (the user default's)
     p:owner:<client>           SET job ids a client submitted (queued-jobs limit; pruned when counted)
+    p:jobs:owner:<user>        ZSET job id by seq of one user's jobs (listing them is O(page));
+                               p:owner-index "1" once the jobs from before users are in p:jobs:owner:default
+    p:asset:<sha>:owners       SET users who uploaded the asset (who may read it and name it in a scene)
+    p:session-secret           STRING random key of the dashboard's session cookies (SET NX by the first API)
     p:bands                    ZSET of priority levels that have task streams
     p:tasks:NNN                STREAM of tasks of priority NNN, group "workers"
     p:doorbell                 STREAM rung on every enqueue; idle workers block on it
@@ -90,6 +95,7 @@ from redis.backoff import ExponentialBackoff
 from redis.retry import Retry
 
 from ..jobs import Job, JobList, JobState, PhotonTaskInfo, TileCounts, TileInfo, TileState, WorkerInfo
+from ..users import owner_name
 
 GROUP = "workers"
 TILE_SECONDS_BUCKETS = (0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0, 120.0, 300.0, 600.0)
@@ -260,13 +266,25 @@ local function log_lines(jid, lines)
 end
 
 local function active(state) return state == 'queued' or state == 'running' end
+
+-- The user a stored owner names: jobs from before users ('token:<hash>', 'addr:<host>', none) are default's.
+local function owner_of(o)
+  if not o or o == '' or string.find(o, ':', 1, true) then return 'default' end
+  return o
+end
 """
 
 _SUBMIT = r"""
 -- ARGV: P, jid, priority, stages (JSON [{kind, tasks, label, after?}], prerequisites first), client_token, field, value, ...
+-- (the field 'owner' is the submitting user: the client token is an idempotency key per user)
 local jid, pri, stages, token = ARGV[2], tonumber(ARGV[3]), cjson.decode(ARGV[4]), ARGV[5]
+local owner = ''
+for i = 6, #ARGV, 2 do if ARGV[i] == 'owner' then owner = ARGV[i + 1] end end
+local user = owner_of(owner)
+local idem = P .. ':idem:' .. user .. ':' .. token
 if token ~= '' then
-  local existing = redis.call('GET', P .. ':token:' .. token)
+  local existing = redis.call('GET', idem)
+  if not existing and user == 'default' then existing = redis.call('GET', P .. ':token:' .. token) end  -- from before users
   if existing then return {'exists', existing} end
 end
 local jk = jkey(jid)
@@ -275,10 +293,11 @@ redis.call('HSET', jk, 'id', jid, 'seq', seq, 'priority', pri, 'tiles', 0, 'crea
   'n_queued', 0, 'n_rendering', 0, 'n_done', 0, 'n_failed', 0, 'n_cancelled', 0)
 for i = 6, #ARGV, 2 do redis.call('HSET', jk, ARGV[i], ARGV[i + 1]) end
 if token ~= '' then
-  redis.call('SET', P .. ':token:' .. token, jid)
-  redis.call('HSET', jk, 'client_token', token)
+  redis.call('SET', idem, jid)
+  redis.call('HSET', jk, 'client_token', token, 'idem_key', idem)
 end
 redis.call('ZADD', P .. ':jobs', seq, jid)
+redis.call('ZADD', P .. ':jobs:owner:' .. user, seq, jid)
 set_state(jid, 'queued')
 local sk = ensure_band(pri)
 local stage = nil
@@ -537,10 +556,15 @@ local jk = jkey(jid)
 local state = redis.call('HGET', jk, 'state')
 if not state then return 'missing' end
 if state == 'assembling' then return state end
-local token = redis.call('HGET', jk, 'client_token')
-if token and redis.call('GET', P .. ':token:' .. token) == jid then redis.call('DEL', P .. ':token:' .. token) end
+local idem = redis.call('HGET', jk, 'idem_key')
+if not idem then
+  local token = redis.call('HGET', jk, 'client_token')  -- a job from before users
+  if token then idem = P .. ':token:' .. token end
+end
+if idem and redis.call('GET', idem) == jid then redis.call('DEL', idem) end
 purge(jid)
 redis.call('ZREM', P .. ':jobs', jid)
+redis.call('ZREM', P .. ':jobs:owner:' .. owner_of(redis.call('HGET', jk, 'owner')), jid)
 redis.call('ZREM', P .. ':jobs:' .. state, jid)
 redis.call('DEL', jk, tkey(jid, 'tile'), tkey(jid, 'photon'), jk .. ':events', jk .. ':log',
   jk .. ':workerfails', jk .. ':blocklist', jk .. ':finalize')
@@ -798,6 +822,7 @@ class Queue:
             state=h["state"],
             priority=int(h.get("priority", 0)),
             client_token=h.get("client_token"),
+            owner=owner_name(h.get("owner")),
             scene_sha256=h.get("scene_sha256", ""),
             width=int(h.get("width", 0)),
             height=int(h.get("height", 0)),
@@ -816,11 +841,19 @@ class Queue:
             photon_tasks=photon_tasks,
         )
 
-    def list_jobs(self, *, state: JobState | None = None, limit: int = 50, cursor: int | None = None) -> JobList:
-        """Newest first; ``cursor`` is the sequence number below which the next page starts."""
-        key = self._k("jobs", state.value) if state else self._k("jobs")
+    def list_jobs(self, *, state: JobState | None = None, limit: int = 50, cursor: int | None = None, owner: str | None = None) -> JobList:
+        """Newest first; ``cursor`` is the sequence number below which the next page starts.
+
+        ``owner``: only that user's jobs, read from the user's own index (a page costs
+        O(page), whatever the other users have); with a ``state`` too, the user's jobs are
+        read newest first in batches and kept when in that state.
+        """
         top = f"({cursor}" if cursor is not None else "+inf"
-        rows = self.r.zrevrangebyscore(key, top, "-inf", start=0, num=limit + 1, withscores=True)
+        if owner is None:
+            key = self._k("jobs", state.value) if state else self._k("jobs")
+            rows = self.r.zrevrangebyscore(key, top, "-inf", start=0, num=limit + 1, withscores=True)
+        else:
+            rows = self._owner_rows(owner, state, top, limit + 1)
         page, more = rows[:limit], len(rows) > limit
         p = self.r.pipeline(transaction=False)
         for jid, _ in page:
@@ -830,6 +863,35 @@ class Queue:
         out = p.execute()
         jobs = [self._job_from(out[2 * i], [], sorted(out[2 * i + 1]), None) for i in range(len(page)) if out[2 * i]]
         return JobList(jobs=jobs, next_cursor=int(page[-1][1]) if more and page else None)
+
+    def _owner_rows(self, owner: str, state: JobState | None, top: str, want: int) -> list[tuple[str, float]]:
+        self.index_owners()
+        key = self._k("jobs", "owner", owner)
+        if state is None:
+            return self.r.zrevrangebyscore(key, top, "-inf", start=0, num=want, withscores=True)
+        out: list[tuple[str, float]] = []
+        batch = max(64, 2 * want)
+        while len(out) < want:
+            rows = self.r.zrevrangebyscore(key, top, "-inf", start=0, num=batch, withscores=True)
+            if not rows:
+                break
+            p = self.r.pipeline(transaction=False)
+            for jid, _ in rows:
+                p.hget(self._k("job", jid), "state")
+            out += [row for row, st in zip(rows, p.execute(), strict=True) if st == state.value]
+            top = f"({int(rows[-1][1])}"
+        return out[:want]
+
+    def job_owner(self, job_id: str) -> str | None:
+        """The user who owns the job, or None if there is no such job."""
+        h = self.r.hmget(self._k("job", job_id), ["id", "owner"])
+        return owner_name(h[1]) if h[0] else None
+
+    def job_owners(self, job_ids: list[str]) -> list[str | None]:
+        p = self.r.pipeline(transaction=False)
+        for jid in job_ids:
+            p.hmget(self._k("job", jid), ["id", "owner"])
+        return [owner_name(h[1]) if h[0] else None for h in p.execute()]
 
     def cancel(self, job_id: str) -> str:
         """'ok', 'missing', or the state that cannot be cancelled."""
@@ -1018,6 +1080,40 @@ class Queue:
         """Count the job against ``owner`` (None: the ``owner`` field it was submitted with; retry)."""
         self._script("_own", _OWN)(args=[self.prefix, job_id, owner or ""])
 
+    # -- users (see service.users): per-user job index, asset uploaders, session key -------------
+    _owners_indexed = False
+
+    def index_owners(self, batch: int = 500) -> None:
+        """Put the jobs from before users into the index of their user (default), once per farm."""
+        if self._owners_indexed:
+            return
+        if self.r.get(self._k("owner-index")) != "1":
+            after = 0  # by seq, not by rank: jobs submitted or deleted meanwhile move no other job's place
+            while after >= 0:
+                after = int(self._script("_index_owners", _INDEX_OWNERS)(args=[self.prefix, after, batch]))
+            self.r.set(self._k("owner-index"), "1")
+        self._owners_indexed = True
+
+    def add_asset_owner(self, sha256: str, user: str) -> None:
+        self.r.sadd(self._k("asset", sha256, "owners"), user)
+
+    def asset_owned_by(self, sha256: str, user: str) -> bool:
+        """Whether ``user`` uploaded the asset; an asset from before users (no uploader recorded) is default's."""
+        key = self._k("asset", sha256, "owners")
+        p = self.r.pipeline(transaction=False)
+        p.sismember(key, user)
+        p.exists(key)
+        member, exists = p.execute()
+        return bool(member) or (not exists and user == "default")
+
+    def session_secret(self) -> bytes:
+        """The farm's key for session cookies: made once (SET NX), the same for every API instance."""
+        import secrets
+
+        key = self._k("session-secret")
+        self.r.set(key, secrets.token_hex(32), nx=True)
+        return bytes.fromhex(self.r.get(key))
+
 
 _OWNED_COUNT = r"""
 local k = P .. ':owner:' .. ARGV[2]
@@ -1028,9 +1124,22 @@ end
 return n
 """
 
+_INDEX_OWNERS = r"""
+-- ARGV: P, after, count: index up to count jobs of p:jobs with seq > after under their user; the last seq, or -1.
+local after, count = ARGV[2], tonumber(ARGV[3])
+local rows = redis.call('ZRANGEBYSCORE', P .. ':jobs', '(' .. after, '+inf', 'WITHSCORES', 'LIMIT', 0, count)
+for i = 1, #rows, 2 do
+  redis.call('ZADD', P .. ':jobs:owner:' .. owner_of(redis.call('HGET', jkey(rows[i]), 'owner')), rows[i + 1], rows[i])
+end
+if #rows < 2 * count then return -1 end
+return tonumber(rows[#rows])
+"""
+
 _OWN = r"""
 local jid, owner = ARGV[2], ARGV[3]
 if owner == '' then owner = redis.call('HGET', jkey(jid), 'owner') end
+-- A job from before users counted against its token's digest; the token is the user default now.
+if owner and string.sub(owner, 1, 6) == 'token:' then owner = 'default' end
 if owner then redis.call('SADD', P .. ':owner:' .. owner, jid) end
 return 1
 """

@@ -13,9 +13,13 @@ from fastapi.responses import FileResponse
 
 from ...jobs import AssetInfo
 from ...storage import TooLarge
-from ..deps import ApiError, Farm, error_responses, get_farm, require_client, require_reader
+from ...users import User
+from ..deps import ApiError, Farm, current_user, error_responses, get_farm, may_use_asset, require_client, require_reader
 
-# Clients upload; clients and workers (which fetch a job's meshes and grids) read.
+# Clients upload; clients and workers (which fetch a job's meshes and grids) read. The bytes are
+# stored once, whoever uploads them; the farm records who did (every uploader of the same bytes),
+# and a client reads, and names in a scene, only what it uploaded: another user's asset is a 404,
+# like one that does not exist. Admins and the worker token read any.
 router = APIRouter(prefix="/v1/assets", tags=["assets"])
 
 SHA_PATTERN = "^[0-9a-f]{64}$"
@@ -42,6 +46,7 @@ async def upload_asset(
     response: Response,
     sha256: str | None = Query(default=None, pattern=SHA_PATTERN, description="expected sha256; a mismatch is refused"),
     farm: Farm = Depends(get_farm),
+    user: User = Depends(current_user),
 ) -> AssetInfo:
     limit = farm.settings.max_upload_bytes
     length = request.headers.get("content-length")
@@ -58,6 +63,7 @@ async def upload_asset(
         raise ApiError(422, "body: an asset cannot be empty")
     if sha256 is not None and sha256 != sha:
         raise ApiError(422, f"sha256: the upload hashes to {sha}, not {sha256}")
+    farm.queue.add_asset_owner(sha, user.name)  # sent in full: the user has the bytes, stored before or not
     if not created:
         response.status_code = 200
     return AssetInfo(sha256=sha, size=size, created=created)
@@ -69,15 +75,15 @@ async def upload_asset(
     dependencies=[Depends(require_reader)],
     responses={200: {"content": {"application/octet-stream": {}}}, **error_responses(401, 404, 422)},
 )
-def get_asset(sha256: str = ShaPath, farm: Farm = Depends(get_farm)):
-    if not farm.storage.has_asset(sha256):
+def get_asset(sha256: str = ShaPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)):
+    if not farm.storage.has_asset(sha256) or not may_use_asset(farm, user, sha256):
         raise ApiError(404, f"asset {sha256} not found")
     return FileResponse(farm.storage.asset_path(sha256), media_type="application/octet-stream")
 
 
 @router.head("/{sha256}", dependencies=[Depends(require_reader)], responses=error_responses(401, 404, 422))
-def head_asset(sha256: str = ShaPath, farm: Farm = Depends(get_farm)) -> Response:
-    if not farm.storage.has_asset(sha256):
+def head_asset(sha256: str = ShaPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)) -> Response:
+    if not farm.storage.has_asset(sha256) or not may_use_asset(farm, user, sha256):
         raise ApiError(404, f"asset {sha256} not found")
     size = farm.storage.asset_path(sha256).stat().st_size
     return Response(status_code=200, headers={"content-length": str(size)}, media_type="application/octet-stream")

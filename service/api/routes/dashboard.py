@@ -16,7 +16,8 @@ from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, Field
 
-from ..deps import SESSION_COOKIE, Farm, auth_enabled, error_responses, get_farm, make_session, require_client_bearer
+from ...users import User
+from ..deps import SESSION_COOKIE, Farm, current_user, error_responses, get_farm, make_session, require_client_bearer
 
 STATIC = Path(__file__).resolve().parent.parent / "static"
 
@@ -36,6 +37,8 @@ session_router = APIRouter(prefix="/v1/session", tags=["session"])
 class Session(BaseModel):
     auth: bool = Field(description="false on a farm without tokens: nothing to remember, no cookie set")
     expires_at: float | None = Field(default=None, description="when the cookie lapses (epoch seconds)")
+    user: str | None = Field(default=None, description="who signed in (the cookie carries this user)")
+    role: str | None = Field(default=None, description="client (their own jobs) or admin (all jobs)")
 
 
 @router.get("/")
@@ -44,11 +47,11 @@ def index() -> FileResponse:
 
 
 @session_router.post("", response_model=Session, dependencies=[Depends(require_client_bearer)], responses=error_responses(401))
-def open_session(request: Request, response: Response, farm: Farm = Depends(get_farm)) -> Session:
+def open_session(request: Request, response: Response, farm: Farm = Depends(get_farm), user: User = Depends(current_user)) -> Session:
     s = farm.settings
-    if not auth_enabled(s):
-        return Session(auth=False)
-    value, expiry = make_session(s)
+    if not farm.users.enabled:
+        return Session(auth=False, user=user.name, role=user.role)
+    value, expiry = make_session(farm.session_key(), user, s.session_seconds)
     response.set_cookie(
         SESSION_COOKIE,
         value,
@@ -59,7 +62,7 @@ def open_session(request: Request, response: Response, farm: Farm = Depends(get_
         secure=request.url.scheme == "https",
     )
     response.headers["Cache-Control"] = "no-store"
-    return Session(auth=True, expires_at=float(expiry))
+    return Session(auth=True, expires_at=float(expiry), user=user.name, role=user.role)
 
 
 @session_router.delete("", status_code=204, dependencies=[Depends(require_client_bearer)], responses=error_responses(401))

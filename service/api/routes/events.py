@@ -7,7 +7,8 @@ from sse_starlette.sse import EventSourceResponse
 from starlette.concurrency import run_in_threadpool
 
 from ...events import job_events
-from ..deps import Farm, error_responses, get_farm, require_client
+from ...users import User
+from ..deps import Farm, current_user, error_responses, get_farm, require_client
 from .jobs import JobPath, _job_or_404
 
 router = APIRouter(prefix="/v1/jobs", tags=["events"], dependencies=[Depends(require_client)])
@@ -29,8 +30,9 @@ async def job_event_stream(
     job_id: str = JobPath,
     last_event_id: str | None = Header(default=None, pattern=r"^\d+-\d+$", description="resume after this event"),
     farm: Farm = Depends(get_farm),
+    user: User = Depends(current_user),
 ):
-    await run_in_threadpool(_job_or_404, farm, job_id, False)
+    await run_in_threadpool(_job_or_404, farm, job_id, False, user)
 
     async def snapshot():
         job = await run_in_threadpool(farm.queue.get_job, job_id, tiles=False)

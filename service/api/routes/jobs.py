@@ -23,7 +23,21 @@ from ...scene import Scene, SceneError, tile_grid, validate_scene
 from ...scene.meshfile import MeshFileError, load_mesh
 from ...scene.texturefile import TextureFileError, texture_size
 from ...scene.volumefile import grid_problem
-from ..deps import ApiError, Farm, client_identity, error_responses, get_farm, require_client, require_reader
+from ...users import User
+from ..deps import (
+    ApiError,
+    Farm,
+    check_job_owner,
+    client_identity,
+    current_user,
+    error_responses,
+    get_farm,
+    may_read_job,
+    may_use_asset,
+    owner_filter,
+    require_client,
+    require_reader,
+)
 from ..uploads import read_body
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(require_client)])
@@ -62,8 +76,8 @@ def _mesh_fact(farm: Farm, sha: str, fmt: str) -> int | str:
     return fact
 
 
-def _check_farm_scene(scene: Scene, farm: Farm) -> list[str]:
-    """What the scene contract cannot know: the assets it names exist here and parse."""
+def _check_farm_scene(scene: Scene, farm: Farm, user: User | None = None) -> list[str]:
+    """What the scene contract cannot know: the assets it names exist here, are ``user``'s, and parse."""
     errors = [
         f"shapes[{i}].file: a farm scene names meshes by asset sha256; upload the file (clfarm submit does) and set asset"
         for i, _ in scene.file_refs()
@@ -78,7 +92,8 @@ def _check_farm_scene(scene: Scene, farm: Farm) -> list[str]:
     texels, counted = 0, set()
     textures = {f"{w}.asset": t for w, _, t in scene.textures()}
     for where, sha in scene.asset_refs():
-        if not farm.storage.has_asset(sha):
+        # Another user's asset reads exactly as one that does not exist (see deps: ownership).
+        if not farm.storage.has_asset(sha) or not may_use_asset(farm, user, sha):
             errors.append(f"{where}: unknown asset {sha} (upload it with POST /v1/assets)")
             continue
         if where in textures:
@@ -119,9 +134,10 @@ def _texture_fact(farm: Farm, sha: str, fmt: str) -> int | str:
     return w * h
 
 
-def _job_or_404(farm: Farm, job_id: str, tiles: bool = True) -> Job:
+def _job_or_404(farm: Farm, job_id: str, tiles: bool = True, user: User | None = None) -> Job:
+    """The job; 404 if there is none, or if ``user`` (when given) may not see it."""
     job = farm.queue.get_job(job_id, tiles=tiles)
-    if job is None:
+    if job is None or (user is not None and not may_read_job(user, job.owner)):
         raise ApiError(404, f"job {job_id} not found")
     return job
 
@@ -148,11 +164,12 @@ async def submit_job(
         description="idempotency key: a retried submit with the same token returns the first job",
     ),
     farm: Farm = Depends(get_farm),
+    user: User = Depends(current_user),
 ) -> SubmitResult:
     body = await read_body(request, farm.settings.max_scene_bytes, "scene", " (max_scene_bytes)")
     from starlette.concurrency import run_in_threadpool
 
-    return await run_in_threadpool(_submit, farm, body, priority, client_token, response, client_identity(request))
+    return await run_in_threadpool(_submit, farm, body, priority, client_token, response, client_identity(request), user)
 
 
 # Count and submit under one lock, so that one API process never lets a client past its limit.
@@ -171,7 +188,10 @@ def _check_queued_limit(farm: Farm, owner: str) -> None:
         )
 
 
-def _submit(farm: Farm, body: bytes, priority: int, client_token: str | None, response: Response, owner: str) -> SubmitResult:
+def _submit(
+    farm: Farm, body: bytes, priority: int, client_token: str | None, response: Response, owner: str, user: User | None = None
+) -> SubmitResult:
+    """``owner``: whose job it is (and whose limit it counts against); ``user``: whose assets it may name."""
     if not body.strip():
         raise ApiError(422, "body: a scene (JSON) is required")
     _check_queued_limit(farm, owner)  # early: a client over its limit costs no validation
@@ -183,7 +203,7 @@ def _submit(farm: Farm, body: bytes, priority: int, client_token: str | None, re
         scene = validate_scene(text, farm.settings.limits)
     except SceneError as e:
         raise ApiError(422, "the scene is invalid", e.messages) from None
-    errors = _check_farm_scene(scene, farm)
+    errors = _check_farm_scene(scene, farm, user)
     if errors:
         raise ApiError(422, "the scene is invalid", errors)
     tiles = tile_grid(scene.film)
@@ -236,13 +256,15 @@ def list_jobs(
     limit: int = Query(default=50, ge=1, le=500),
     cursor: int | None = Query(default=None, ge=0, description="next_cursor of the previous page"),
     farm: Farm = Depends(get_farm),
+    user: User = Depends(current_user),
 ) -> JobList:
-    return farm.queue.list_jobs(state=status, limit=limit, cursor=cursor)
+    """The user's own jobs (an admin's: everyone's), newest first."""
+    return farm.queue.list_jobs(state=status, limit=limit, cursor=cursor, owner=owner_filter(user))
 
 
 @router.get("/{job_id}", response_model=Job, responses=error_responses(401, 404, 422, 503))
-def get_job(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Job:
-    return _job_or_404(farm, job_id)
+def get_job(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)) -> Job:
+    return _job_or_404(farm, job_id, user=user)
 
 
 @reader_router.get(
@@ -252,7 +274,8 @@ def get_job(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Job:
         **error_responses(401, 404, 422),
     },
 )
-def get_scene(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Response:
+def get_scene(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)) -> Response:
+    check_job_owner(farm, user, job_id, as_worker=True)  # a worker reads any job's scene, a client its own
     text = farm.storage.scene_text(job_id)
     if text is None:
         raise ApiError(404, f"job {job_id} not found")
@@ -260,7 +283,8 @@ def get_scene(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Response
 
 
 @router.post("/{job_id}/cancel", response_model=Job, responses=error_responses(401, 404, 409, 422, 503))
-def cancel_job(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Job:
+def cancel_job(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)) -> Job:
+    check_job_owner(farm, user, job_id)
     status = farm.queue.cancel(job_id)
     if status == "missing":
         raise ApiError(404, f"job {job_id} not found")
@@ -270,7 +294,8 @@ def cancel_job(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Job:
 
 
 @router.post("/{job_id}/retry", response_model=Job, responses=error_responses(401, 404, 409, 422, 503))
-def retry_job(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Job:
+def retry_job(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)) -> Job:
+    check_job_owner(farm, user, job_id)
     status, _ = farm.queue.retry(job_id)
     if status == "missing":
         raise ApiError(404, f"job {job_id} not found")
@@ -281,7 +306,8 @@ def retry_job(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Job:
 
 
 @router.delete("/{job_id}", status_code=204, responses=error_responses(401, 404, 409, 422, 503))
-def delete_job(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Response:
+def delete_job(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)) -> Response:
+    check_job_owner(farm, user, job_id)
     status = farm.queue.delete(job_id)
     if status == "missing":
         raise ApiError(404, f"job {job_id} not found")

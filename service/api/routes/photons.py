@@ -29,7 +29,8 @@ from starlette.concurrency import run_in_threadpool
 
 from ...jobs import TileState
 from ...protocol.photons import PhotonUploadError, check_photon_upload, concat_photon_lists, max_upload_bytes
-from ..deps import ApiError, Farm, error_responses, get_farm, require_reader, require_worker
+from ...users import User
+from ..deps import ApiError, Farm, check_job_owner, current_user, error_responses, get_farm, require_reader, require_worker
 from ..uploads import fence_is_current, read_body
 from .jobs import JobPath, _job_or_404
 from .results import UploadOutcome
@@ -114,7 +115,8 @@ def _store(
     dependencies=[Depends(require_reader)],
     responses={200: NPY, **error_responses(401, 403, 404, 409, 422, 503)},
 )
-def get_photon_pass(job_id: str = JobPath, pass_index: int = PassPath, farm: Farm = Depends(get_farm)):
+def get_photon_pass(job_id: str = JobPath, pass_index: int = PassPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)):
+    check_job_owner(farm, user, job_id, as_worker=True)  # workers: any job's photons; a client: its own
     _job_or_404(farm, job_id, tiles=False)
     integ = _photon_integrator(farm, job_id)
     _check_pass(integ, job_id, pass_index)

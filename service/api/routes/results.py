@@ -17,7 +17,8 @@ from pydantic import BaseModel
 from ...jobs import JobState
 from ...protocol.tile_result import TileResult
 from ...scene.tiles import splat_region
-from ..deps import ApiError, Farm, error_responses, get_farm, require_client, require_worker
+from ...users import User
+from ..deps import ApiError, Farm, current_user, error_responses, get_farm, require_client, require_worker
 from ..uploads import fence_is_current, read_body
 from .jobs import JobPath, _job_or_404
 
@@ -39,8 +40,8 @@ class UploadOutcome(BaseModel):
     dependencies=[Depends(require_client)],
     responses={200: EXR, **error_responses(401, 404, 409, 422)},
 )
-def get_image(job_id: str = JobPath, farm: Farm = Depends(get_farm)):
-    job = _job_or_404(farm, job_id, tiles=False)
+def get_image(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)):
+    job = _job_or_404(farm, job_id, tiles=False, user=user)
     path = farm.storage.image_path(job_id)
     if job.state != JobState.done or not path.is_file():
         raise ApiError(409, f"job {job_id} is {job.state.value}; the image exists once it is done")
@@ -52,8 +53,8 @@ def get_image(job_id: str = JobPath, farm: Farm = Depends(get_farm)):
     dependencies=[Depends(require_client)],
     responses={200: {"content": {"image/png": {}}}, **error_responses(401, 404, 422, 503)},
 )
-def get_preview(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Response:
-    job = _job_or_404(farm, job_id, tiles=False)
+def get_preview(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)) -> Response:
+    job = _job_or_404(farm, job_id, tiles=False, user=user)
     stored = farm.storage.preview_path(job_id)
     if job.state == JobState.done and stored.is_file():
         return FileResponse(stored, media_type="image/png")
@@ -69,8 +70,8 @@ def get_preview(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Respon
     dependencies=[Depends(require_client)],
     responses={200: EXR, **error_responses(401, 404, 409, 422)},
 )
-def get_tile(job_id: str = JobPath, tile: int = TilePath, farm: Farm = Depends(get_farm)):
-    job = _job_or_404(farm, job_id, tiles=False)
+def get_tile(job_id: str = JobPath, tile: int = TilePath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)):
+    job = _job_or_404(farm, job_id, tiles=False, user=user)
     if tile >= job.counts.total:
         raise ApiError(404, f"tile: job {job_id} has {job.counts.total} tiles (0..{job.counts.total - 1})")
     path = farm.storage.tile_path(job_id, tile)
