@@ -3,15 +3,20 @@ real uvicorn, no workers): for every operation, a bounded number of generated re
 valid and invalid, and each response must be no 5xx, a documented status code, a
 documented content type, and a body that matches the documented schema.
 
-The farm runs without tokens so that the generated requests reach the routes' own
-validation (with tokens they would all stop at 401; test_auth covers that side).
+The first farm runs without tokens so that the generated requests reach the routes' own
+validation (with a wrong token they would all stop at 401; test_auth covers that side). Then
+the same with tokens: the client token (401s and 403s documented), the worker token on the
+worker routes (uploads reaching the fence checks of a real job), and a named user of a tokens
+file on every route (their own jobs, another user's: 404, generated ids).
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 import zlib
 
+import httpx
 import pytest
 
 schemathesis = pytest.importorskip("schemathesis", reason="pip install schemathesis (the test extra)")
@@ -85,3 +90,81 @@ def token_farm(tmp_path_factory):
 def test_api_with_tokens_conforms_too(case, token_farm):
     """With tokens on, the 401s and 403s (a client token on worker routes) are documented, bodies included."""
     case.call_and_validate(base_url=token_farm.url, checks=CHECKS, timeout=30, headers={"Authorization": "Bearer fuzz-client"})
+
+
+# -- named users and the worker token -------------------------------------------------------------
+# A farm with a tokens file (alice: client, bob: client, root: admin), CLFARM_TOKEN and its own
+# worker token, and real jobs for the generated requests to meet: alice's photon job (queued: its
+# photon and tile uploads reach the fence checks), alice's cancelled job and bob's job (a 404 for alice).
+USERS_TOKENS = {"alice": "fuzz-alice", "bob": "fuzz-bob", "root": "fuzz-root"}
+WORKER_PATHS = [
+    "/v1/jobs/{job_id}/tiles/{tile}.exr",
+    "/v1/jobs/{job_id}/photons/{pass_index}/{chunk}.npy",
+    "/v1/jobs/{job_id}/photons/{pass_index}.npy",
+    "/v1/jobs/{job_id}/scene",
+    "/v1/assets/{sha256}",
+    "/readyz",
+    "/v1/me",
+]
+
+
+@pytest.fixture(scope="module")
+def users_farm(tmp_path_factory):
+    root = tmp_path_factory.mktemp("fuzz-users")
+    tokens = root / "tokens.toml"
+    roles = {"alice": "client", "bob": "client", "root": "admin"}
+    tokens.write_text(
+        "".join(
+            f"[users.{n}]\ntoken_sha256 = '{hashlib.sha256(t.encode()).hexdigest()}'\nrole = '{roles[n]}'\n"
+            for n, t in USERS_TOKENS.items()
+        )
+    )
+    with start_farm(root / "data", workers=0, token="fuzz-client", worker_token="fuzz-worker", tokens_file=tokens) as f:
+
+        def submit(token: str, scene: dict) -> str:
+            r = httpx.post(f"{f.url}/v1/jobs", json=scene, headers={"Authorization": f"Bearer {token}"}, timeout=30)
+            assert r.status_code == 201, r.text
+            return r.json()["id"]
+
+        photon = tiny_scene(width=16, height=16, name="fuzz photons")
+        photon["integrator"] = {"type": "photon", "spp": 1, "photons": 500, "photon_tasks": 2, "passes": 1, "max_depth": 2}
+        alice = USERS_TOKENS["alice"]
+        queued = submit(alice, photon)
+        cancelled = submit(alice, tiny_scene(name="fuzz cancelled"))
+        httpx.post(f"{f.url}/v1/jobs/{cancelled}/cancel", headers={"Authorization": f"Bearer {alice}"}, timeout=30)
+        f.real_jobs = [queued, cancelled, submit(USERS_TOKENS["bob"], tiny_scene(name="fuzz bob's"))]
+        yield f
+
+
+def _real_job(case, farm) -> None:
+    """Most cases ask about a real job (one of farm.real_jobs), the others about a generated id."""
+    params = case.path_parameters or {}
+    if isinstance(params.get("job_id"), str):
+        pick = zlib.crc32(params["job_id"].encode()) % (len(farm.real_jobs) + 1)
+        if pick:
+            params["job_id"] = farm.real_jobs[pick - 1]
+
+
+FEW = settings(
+    max_examples=max(5, EXAMPLES // 2),
+    deadline=None,
+    derandomize=not RANDOM,
+    phases=[Phase.explicit, Phase.generate],
+    suppress_health_check=list(HealthCheck),
+)
+
+
+@schema.include(path=WORKER_PATHS).parametrize()
+@FEW
+def test_worker_routes_conform_with_the_worker_token(case, users_farm):
+    """The worker token on what workers call (uploads, scenes, assets, photon maps): documented answers, no 5xx."""
+    _real_job(case, users_farm)
+    case.call_and_validate(base_url=users_farm.url, checks=CHECKS, timeout=30, headers={"Authorization": "Bearer fuzz-worker"})
+
+
+@schema.exclude(method="POST", path="/v1/jobs").parametrize()
+@FEW
+def test_api_with_named_users_conforms_too(case, users_farm):
+    """A named user (alice) on every route: her own jobs, another user's (404) and generated ids all answer as documented."""
+    _real_job(case, users_farm)
+    case.call_and_validate(base_url=users_farm.url, checks=CHECKS, timeout=30, headers={"Authorization": f"Bearer {USERS_TOKENS['alice']}"})
