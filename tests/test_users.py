@@ -511,3 +511,45 @@ def test_one_token_alone_still_serves_both_roles():
 )
 def test_the_owners_from_before_users_are_default(stored, user):
     assert owner_name(stored) == user
+
+
+# -- the dashboard ----------------------------------------------------------------------------------------
+CHROMIUM = "/usr/bin/chromium"
+
+
+def signed_in_page(browser, farm, token: str):
+    context = browser.new_context(viewport={"width": 1366, "height": 860})
+    pg = context.new_page()
+    errors: list[str] = []
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    pg.goto(farm.url + "/")
+    pg.locator("#login").wait_for(state="visible", timeout=10_000)
+    pg.fill("#login-token", token)
+    pg.click("#login-submit")
+    pg.locator("#login").wait_for(state="hidden")
+    pg.locator("#jobs-table tbody tr").first.wait_for(timeout=10_000)
+    return context, pg, errors
+
+
+@pytest.mark.skipif(not os.path.exists(CHROMIUM), reason=f"the browser test needs Debian's chromium at {CHROMIUM}")
+def test_the_dashboard_says_who_is_signed_in_and_whose_jobs_it_lists(farm, users):
+    playwright_api = pytest.importorskip("playwright.sync_api", reason="pip install playwright (the test extra)")
+    alices = submit(users["alice"], tiny_scene(name="alice's on the dashboard"))
+    bobs = submit(users["bob"], tiny_scene(name="bob's on the dashboard"))
+    with playwright_api.sync_playwright() as p:
+        args = ["--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"]
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=args)
+        try:
+            for token, line, title, sees_bobs in (
+                (ALICE, "signed in as alice (client): your jobs", "Your jobs", False),
+                (ROOT, "signed in as root (admin): all jobs", "All jobs", True),
+            ):
+                context, pg, errors = signed_in_page(browser, farm, token)
+                assert pg.inner_text("#whoami") == line
+                assert pg.inner_text("#jobs-title") == title
+                pg.locator(f'tr[data-job="{alices}"]').wait_for(timeout=10_000)
+                assert (pg.locator(f'tr[data-job="{bobs}"]').count() == 1) is sees_bobs
+                assert not errors, errors
+                context.close()
+        finally:
+            browser.close()

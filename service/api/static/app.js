@@ -5,6 +5,8 @@
  * tab only) and goes out as an Authorization header on fetch(); POST /v1/session
  * trades it for an HttpOnly cookie that the EventSource and the EXR download link
  * carry, since those cannot send a header (the token never appears in a URL).
+ * Each token is a user (the cookie carries the user): a client sees its own jobs, an
+ * admin everyone's; the top bar says who is signed in and whose jobs are listed.
  * Everything the farm says is put in the page as text (textContent), never as HTML.
  */
 'use strict';
@@ -113,7 +115,22 @@
     }
   }
 
-  const auth = { token: sessionStorage.getItem(TOKEN_KEY), required: false, timer: null, waiting: null };
+  const auth = { token: sessionStorage.getItem(TOKEN_KEY), required: false, timer: null, waiting: null, user: null, role: null };
+
+  /** Whose jobs the farm lists to this user: everyone's for an admin (or an open farm), else their own. */
+  const seesAll = () => !auth.required || auth.role === 'admin';
+
+  /** "signed in as alice (client): your jobs", "signed in as ops (admin): all jobs", "open farm: all jobs". */
+  function showWho() {
+    const el = $('#whoami');
+    el.hidden = !auth.user;
+    if (!auth.user) return;
+    const scope = seesAll() ? 'all jobs' : 'your jobs';
+    if (!auth.required) el.replaceChildren('open farm: ', scope);
+    else el.replaceChildren('signed in as ', h('b', null, auth.user), ` (${auth.role}): ${scope}`);
+    el.dataset.user = auth.user;
+    el.dataset.role = auth.role || '';
+  }
 
   const authHeader = () => (auth.token ? { Authorization: `Bearer ${auth.token}` } : {});
 
@@ -136,6 +153,9 @@
     if (!r.ok) throw new ApiError(r.status, await detail(r));
     const s = await r.json();
     auth.required = s.auth;
+    auth.user = s.user || null;
+    auth.role = s.role || null;
+    showWho();
     $('#signout').hidden = !s.auth;
     clearTimeout(auth.timer);
     if (s.auth && s.expires_at) {
@@ -310,7 +330,7 @@
     const empty = h('div', { class: 'empty', hidden: true },
       filter ? `No ${filter} jobs.` : 'No jobs yet. Submit one with ', filter ? null : h('code', null, 'clfarm submit scene.json'));
     root.append(
-      h('div', { class: 'page-head' }, h('h1', null, 'Jobs'), sub, h('div', { class: 'actions' }, chips)),
+      h('div', { class: 'page-head' }, h('h1', { id: 'jobs-title' }, seesAll() ? 'All jobs' : 'Your jobs'), sub, h('div', { class: 'actions' }, chips)),
       h('section', { class: 'panel' }, h('div', { class: 'table-wrap' }, table), empty),
     );
 
