@@ -119,7 +119,8 @@ def parse_tokens_file(text: str, where: str) -> list[User]:
     table = doc.get("users", {})
     if not isinstance(table, dict):
         raise UsersFileError(f"{where}: users: must be a table of [users.<name>] tables")
-    out, seen = [], {}
+    out: list[User] = []
+    seen: dict[str, str] = {}
     for name, entry in table.items():
         field = f"users.{name}"
         if not NAME_PATTERN.match(name):

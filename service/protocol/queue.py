@@ -849,6 +849,7 @@ class Queue:
         read newest first in batches and kept when in that state.
         """
         top = f"({cursor}" if cursor is not None else "+inf"
+        rows: Any
         if owner is None:
             key = self._k("jobs", state.value) if state else self._k("jobs")
             rows = self.r.zrevrangebyscore(key, top, "-inf", start=0, num=limit + 1, withscores=True)
@@ -868,11 +869,11 @@ class Queue:
         self.index_owners()
         key = self._k("jobs", "owner", owner)
         if state is None:
-            return self.r.zrevrangebyscore(key, top, "-inf", start=0, num=want, withscores=True)
+            return self.r.zrevrangebyscore(key, top, "-inf", start=0, num=want, withscores=True)  # type: ignore[return-value]
         out: list[tuple[str, float]] = []
         batch = max(64, 2 * want)
         while len(out) < want:
-            rows = self.r.zrevrangebyscore(key, top, "-inf", start=0, num=batch, withscores=True)
+            rows: Any = self.r.zrevrangebyscore(key, top, "-inf", start=0, num=batch, withscores=True)
             if not rows:
                 break
             p = self.r.pipeline(transaction=False)
@@ -884,7 +885,7 @@ class Queue:
 
     def job_owner(self, job_id: str) -> str | None:
         """The user who owns the job, or None if there is no such job."""
-        h = self.r.hmget(self._k("job", job_id), ["id", "owner"])
+        h: Any = self.r.hmget(self._k("job", job_id), ["id", "owner"])
         return owner_name(h[1]) if h[0] else None
 
     def job_owners(self, job_ids: list[str]) -> list[str | None]:
@@ -1112,7 +1113,7 @@ class Queue:
 
         key = self._k("session-secret")
         self.r.set(key, secrets.token_hex(32), nx=True)
-        return bytes.fromhex(self.r.get(key))
+        return bytes.fromhex(str(self.r.get(key)))
 
 
 _OWNED_COUNT = r"""

@@ -21,7 +21,7 @@ def list_workers(farm: Farm = Depends(get_farm), user: User = Depends(current_us
     if user.sees_everything:
         return workers
     busy = [w for w in workers if w.job]
-    for w, owner in zip(busy, farm.queue.job_owners([w.job for w in busy]), strict=True):
+    for w, owner in zip(busy, farm.queue.job_owners([w.job or "" for w in busy]), strict=True):
         if not may_read_job(user, owner):
             w.job = w.tile = w.photon_task = None
     return workers
