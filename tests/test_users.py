@@ -231,14 +231,10 @@ def test_route_matrix(farm, users, world, route, role):
         missing = call(farm, method, concrete(template, MISSING_JOB, MISSING_SHA), ROOT)
         assert r.status_code == missing.status_code == 404, what
         if method != "HEAD":
-            assert r.json() == {k: (v.replace(MISSING_JOB, job) if isinstance(v, str) else v) for k, v in missing.json().items()} or (
-                r.text.replace(job, MISSING_JOB).replace(world["sha"], MISSING_SHA) == missing.text
-            ), what
+            assert r.text.replace(job, MISSING_JOB).replace(world["sha"], MISSING_SHA) == missing.text, (what, missing.text)
         assert users["alice"].get(f"/v1/jobs/{job}").json()["state"] == before["state"], "nothing another user did took effect"
     else:
-        assert r.status_code not in (401, 403), what
-        if r.status_code == 404 and method != "HEAD":
-            assert "not found" not in r.json()["detail"] or "tile" in r.json()["detail"] or "pass" in r.json()["detail"], what
+        assert r.status_code not in (401, 403, 404), what  # the real job and asset exist: no route of theirs says 404
 
 
 # -- what each user sees ----------------------------------------------------------------------------
