@@ -8,6 +8,8 @@
 * the dashboard's session cookie is HttpOnly, does not contain the token, is
   refused when forged or expired, and authorizes reads only (no cancel);
 * asset, tile, job and static URLs cannot read a file outside where they should.
+
+Named users (a tokens file; who owns which job and asset) are test_users.py's.
 """
 
 from __future__ import annotations
