@@ -52,8 +52,9 @@ class AssetChecks:
         self._facts: OrderedDict[tuple, Fact] = OrderedDict()
         self._lock = threading.Lock()
 
-    def problems(self, scene: Scene) -> list[str]:
-        """What the scene contract cannot know: the assets it names exist here and read as a worker reads them."""
+    def problems(self, scene: Scene, may_use: Callable[[str], bool] | None = None) -> list[str]:
+        """What the scene contract cannot know: the assets it names exist here, may be used by the
+        submitter (``may_use(sha256)``; None: any), and read as a worker reads them."""
         errors = [
             f"shapes[{i}].file: a farm scene names meshes by asset sha256; upload the file (clfarm submit does) and set asset"
             for i, _ in scene.file_refs()
@@ -70,17 +71,21 @@ class AssetChecks:
         for i, shape in enumerate(scene.shapes):
             if isinstance(shape, Mesh) and shape.asset:
                 mesh_format = shape.format or "obj"
-                fact = self._fact(f"shapes[{i}].asset", shape.asset, ("mesh", mesh_format), errors, partial(self._mesh, fmt=mesh_format))
+                fact = self._fact(
+                    f"shapes[{i}].asset", shape.asset, ("mesh", mesh_format), errors, partial(self._mesh, fmt=mesh_format), may_use
+                )
                 triangles += fact.count if fact else 0
         vol = scene.volume
         if vol is not None and vol.asset:
             key = ("grid", vol.format, vol.dims, vol.dtype, vol.byte_order)
-            self._fact("volume.asset", vol.asset, key, errors, partial(self._grid, volume=vol))
+            self._fact("volume.asset", vol.asset, key, errors, partial(self._grid, volume=vol), may_use)
         texels, counted = 0, set()
         for where, _, texture in scene.textures():
             if isinstance(texture, ImageTexture) and texture.asset:
                 image_format = texture.format or "png"
-                fact = self._fact(f"{where}.asset", texture.asset, ("image", image_format), errors, partial(self._image, fmt=image_format))
+                fact = self._fact(
+                    f"{where}.asset", texture.asset, ("image", image_format), errors, partial(self._image, fmt=image_format), may_use
+                )
                 if fact and (texture.asset, texture.colorspace) not in counted:  # decoded once per image, as workers do
                     counted.add((texture.asset, texture.colorspace))
                     texels += fact.count
@@ -93,9 +98,12 @@ class AssetChecks:
         return errors
 
     # -- one asset ---------------------------------------------------------------------
-    def _fact(self, where: str, sha: str, how: tuple, errors: list[str], read: Callable[[str], Fact]) -> Fact | None:
+    def _fact(
+        self, where: str, sha: str, how: tuple, errors: list[str], read: Callable[[str], Fact], may_use: Callable[[str], bool] | None
+    ) -> Fact | None:
         """The asset's fact (cached), or None with the reason appended to ``errors``."""
-        if not self.storage.has_asset(sha):
+        # An asset the submitter may not use reads exactly as one that does not exist.
+        if not self.storage.has_asset(sha) or (may_use is not None and not may_use(sha)):
             errors.append(f"{where}: unknown asset {sha} (upload it with POST /v1/assets)")
             return None
         key = (sha, *how)

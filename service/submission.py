@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import secrets
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from .asset_checks import AssetChecks
@@ -59,11 +60,15 @@ class Submission:
         # Count and submit under one lock, so that one API process never lets a client past its limit.
         self._owner_lock = threading.Lock()
 
-    def submit(self, body: bytes, priority: int, client_token: str | None, owner: str) -> Submitted:
+    def submit(
+        self, body: bytes, priority: int, client_token: str | None, owner: str, may_use: Callable[[str], bool] | None = None
+    ) -> Submitted:
+        """Validate, store and enqueue; ``owner`` is whose job it is (and whose limit it counts against),
+        ``may_use(sha256)`` says whether the submitter may name that asset (None: any)."""
         if not body.strip():
             raise Refused(422, "body: a scene (JSON) is required")
         self._check_queued_limit(owner)  # early: a client over its limit costs no validation
-        scene = self.validate(body)
+        scene = self.validate(body, may_use)
         tiles = tile_grid(scene.film)
         job_id = secrets.token_hex(6)
         self.storage.put_scene(job_id, scene.canonical_json())
@@ -95,7 +100,7 @@ class Submission:
         result = SubmitResult(id=jid, state=JobState.queued, tiles=len(tiles), photon_tasks=n_photon, created=True)
         return Submitted(result, f"/v1/jobs/{jid}")
 
-    def validate(self, body: bytes) -> Scene:
+    def validate(self, body: bytes, may_use: Callable[[str], bool] | None = None) -> Scene:
         """The scene in ``body``, checked completely (contract and assets), or `Refused` (422)."""
         try:
             text = body.decode("utf-8")  # JSON is UTF-8; json.loads would raise UnicodeDecodeError (a 500)
@@ -105,7 +110,7 @@ class Submission:
             scene = validate_scene(text, self.settings.limits)
         except SceneError as e:
             raise Refused(422, "the scene is invalid", e.messages) from None
-        errors = self.assets.problems(scene)
+        errors = self.assets.problems(scene, may_use)
         if errors:
             raise Refused(422, "the scene is invalid", errors)
         return scene

@@ -15,7 +15,21 @@ from fastapi import APIRouter, Depends, Path, Query, Request, Response
 
 from ...jobs import DEFAULT_PRIORITY, MAX_PRIORITY, MIN_PRIORITY, Job, JobList, JobState, SubmitResult
 from ...submission import Refused, Submission
-from ..deps import ApiError, Farm, client_identity, error_responses, get_farm, require_client, require_reader
+from ...users import User
+from ..deps import (
+    ApiError,
+    Farm,
+    check_job_owner,
+    client_identity,
+    current_user,
+    error_responses,
+    get_farm,
+    may_read_job,
+    may_use_asset,
+    owner_filter,
+    require_client,
+    require_reader,
+)
 from ..uploads import read_body
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(require_client)])
@@ -42,9 +56,10 @@ def get_submission(request: Request, farm: Farm = Depends(get_farm)) -> Submissi
     return state.submission
 
 
-def _job_or_404(farm: Farm, job_id: str, tiles: bool = True) -> Job:
+def _job_or_404(farm: Farm, job_id: str, tiles: bool = True, user: User | None = None) -> Job:
+    """The job; 404 if there is none, or if ``user`` (when given) may not see it."""
     job = farm.queue.get_job(job_id, tiles=tiles)
-    if job is None:
+    if job is None or (user is not None and not may_read_job(user, job.owner)):
         raise ApiError(404, f"job {job_id} not found")
     return job
 
@@ -72,12 +87,15 @@ async def submit_job(
     ),
     farm: Farm = Depends(get_farm),
     submission: Submission = Depends(get_submission),
+    user: User = Depends(current_user),
 ) -> SubmitResult:
     body = await read_body(request, farm.settings.max_scene_bytes, "scene", " (max_scene_bytes)")
     from starlette.concurrency import run_in_threadpool
 
     try:
-        done = await run_in_threadpool(submission.submit, body, priority, client_token, client_identity(request))
+        # A user names only assets they uploaded (another user's reads as unknown: see deps).
+        may_use = lambda sha: may_use_asset(farm, user, sha)  # noqa: E731
+        done = await run_in_threadpool(submission.submit, body, priority, client_token, client_identity(request), may_use)
     except Refused as e:
         raise ApiError(e.status, e.detail, e.errors, e.headers) from None
     if done.location is None:
@@ -93,13 +111,15 @@ def list_jobs(
     limit: int = Query(default=50, ge=1, le=500),
     cursor: int | None = Query(default=None, ge=0, description="next_cursor of the previous page"),
     farm: Farm = Depends(get_farm),
+    user: User = Depends(current_user),
 ) -> JobList:
-    return farm.queue.list_jobs(state=status, limit=limit, cursor=cursor)
+    """The user's own jobs (an admin's: everyone's), newest first."""
+    return farm.queue.list_jobs(state=status, limit=limit, cursor=cursor, owner=owner_filter(user))
 
 
 @router.get("/{job_id}", response_model=Job, responses=error_responses(401, 404, 422, 503))
-def get_job(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Job:
-    return _job_or_404(farm, job_id)
+def get_job(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)) -> Job:
+    return _job_or_404(farm, job_id, user=user)
 
 
 @reader_router.get(
@@ -109,7 +129,8 @@ def get_job(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Job:
         **error_responses(401, 404, 422),
     },
 )
-def get_scene(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Response:
+def get_scene(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)) -> Response:
+    check_job_owner(farm, user, job_id, as_worker=True)  # a worker reads any job's scene, a client its own
     text = farm.storage.scene_text(job_id)
     if text is None:
         raise ApiError(404, f"job {job_id} not found")
@@ -117,7 +138,8 @@ def get_scene(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Response
 
 
 @router.post("/{job_id}/cancel", response_model=Job, responses=error_responses(401, 404, 409, 422, 503))
-def cancel_job(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Job:
+def cancel_job(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)) -> Job:
+    check_job_owner(farm, user, job_id)
     status = farm.queue.cancel(job_id)
     if status == "missing":
         raise ApiError(404, f"job {job_id} not found")
@@ -127,7 +149,8 @@ def cancel_job(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Job:
 
 
 @router.post("/{job_id}/retry", response_model=Job, responses=error_responses(401, 404, 409, 422, 503))
-def retry_job(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Job:
+def retry_job(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)) -> Job:
+    check_job_owner(farm, user, job_id)
     status, _ = farm.queue.retry(job_id)
     if status == "missing":
         raise ApiError(404, f"job {job_id} not found")
@@ -138,7 +161,8 @@ def retry_job(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Job:
 
 
 @router.delete("/{job_id}", status_code=204, responses=error_responses(401, 404, 409, 422, 503))
-def delete_job(job_id: str = JobPath, farm: Farm = Depends(get_farm)) -> Response:
+def delete_job(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)) -> Response:
+    check_job_owner(farm, user, job_id)
     status = farm.queue.delete(job_id)
     if status == "missing":
         raise ApiError(404, f"job {job_id} not found")
