@@ -1,0 +1,99 @@
+// Rough plastic: a Lambertian base of albedo rho under a rough dielectric coat
+// of index eta (relative to the outside), the model of Mitsuba 3's `plastic`
+// with the coat made rough (Mitsuba's `roughplastic`; Weidlich & Wilkie 2007,
+// "Arbitrarily Layered Micro-Facet Surfaces"):
+//
+//   f = ks F(wo.h) D(h) G2(wo, wi) / (4 wo.z wi.z)                              specular (GGX, microfacet.cl)
+//     + rho (1 - F(wi.z)) (1 - F(wo.z)) / (pi eta^2 (1 - F_dr rho))             diffuse
+//
+// F = F_dielectric(., eta) (fresnel.cl). The diffuse term: light enters through
+// the smooth-interface transmittance 1 - F(wi.z), scatters in the base, bounces
+// between base and coat (the series sum 1 / (1 - F_dr rho), F_dr = the coat's
+// diffuse reflectance seen from inside, fdr_int: worker/fresnel_diffuse.py
+// computes it for 1/eta), and leaves through 1 - F(wo.z), its radiance scaled by
+// 1/eta^2 (Mitsuba's plastic with nonlinear = true: the physical series; its
+// default nonlinear = false divides by 1 - F_dr instead, keeping the albedo
+// linear in rho). Where Mitsuba's roughplastic
+// uses the rough coat's tabulated transmittance in place of 1 - F, this model
+// keeps the smooth Fresnel (as Mitsuba's `plastic` and pbrt-v3's approximation do):
+// a deliberate difference, small at low roughness.
+//
+// Sampling picks the specular lobe with probability
+//   p_s = F(wo.z) w_s / (F(wo.z) w_s + (1 - F(wo.z)) (1 - w_s)),  w_s = lum(ks) / (lum(ks) + lum(rho))
+// (Mitsuba's specular sampling weight), draws visible normals for it and the
+// cosine hemisphere otherwise; pdf is the mixture p_s pdf_spec + (1 - p_s) cos/pi.
+//
+// Included by bsdfs/bsdf.cl (after BsdfSample); lane-generic, local frame, wo.z > 0.
+#ifndef BSDFS_ROUGH_PLASTIC_CL
+#define BSDFS_ROUGH_PLASTIC_CL
+
+#include "bsdfs/fresnel.cl"
+#include "bsdfs/microfacet.cl"
+#include "sampling/warp.cl"
+
+typedef struct {
+    lv3 rho;     // diffuse albedo of the base
+    lv3 ks;      // specular reflectance multiplier of the coat (1 for a physical coat)
+    lf eta;      // coat index / outside index
+    lf fdr_int;  // diffuse Fresnel reflectance of the coat from inside (index 1/eta)
+    lf ax, ay;   // GGX alpha of the coat
+} RoughPlastic;
+
+inline lf rough_plastic_spec_prob(const RoughPlastic* p, lv3 wo) {
+    lf cos_t;
+    lf Fo = fresnel_dielectric(lf_max(wo.z, LF(0.0f)), p->eta, &cos_t);
+    lf s = v3_luminance(p->ks), d = v3_luminance(p->rho);
+    lf ws = (s + d) > 0.0f ? s / (s + d) : LF(0.0f);
+    lf a = Fo * ws, b = (1.0f - Fo) * (1.0f - ws);
+    return (a + b) > 0.0f ? a / (a + b) : LF(0.0f);
+}
+
+inline lv3 rough_plastic_eval(const RoughPlastic* p, lv3 wo, lv3 wi) {
+    li ok = (wo.z > 0.0f) & (wi.z > 0.0f);
+    lv3 h = v3_add(wo, wi);
+    lf hl = v3_dot(h, h);
+    ok = ok & (hl > 0.0f);
+    h = v3_scale(h, lf_rsqrt(ok ? hl : LF(1.0f)));
+    lf cos_t;
+    lf Fh = fresnel_dielectric(v3_dot(wo, h), p->eta, &cos_t);
+    lf Fi = fresnel_dielectric(lf_max(wi.z, LF(0.0f)), p->eta, &cos_t);
+    lf Fo = fresnel_dielectric(lf_max(wo.z, LF(0.0f)), p->eta, &cos_t);
+    lf spec = Fh * ggx_D(h, p->ax, p->ay) * ggx_G2(wo, wi, p->ax, p->ay) / (4.0f * wo.z);
+    lf dk = (1.0f - Fi) * (1.0f - Fo) * wi.z * INV_PI_F / (p->eta * p->eta);
+    lv3 diff = v3(p->rho.x / (1.0f - p->fdr_int * p->rho.x), p->rho.y / (1.0f - p->fdr_int * p->rho.y),
+                  p->rho.z / (1.0f - p->fdr_int * p->rho.z));
+    lv3 f = v3_add(v3_scale(p->ks, spec), v3_scale(diff, dk));
+    return v3_sel(ok, f, v3_splat(LF(0.0f)));
+}
+
+inline lf rough_plastic_pdf(const RoughPlastic* p, lv3 wo, lv3 wi) {
+    li ok = (wo.z > 0.0f) & (wi.z > 0.0f);
+    lf ps = rough_plastic_spec_prob(p, wo);
+    lv3 h = v3_add(wo, wi);
+    lf hl = v3_dot(h, h);
+    ok = ok & (hl > 0.0f);
+    h = v3_scale(h, lf_rsqrt(ok ? hl : LF(1.0f)));
+    lf spec = ggx_G1(wo, p->ax, p->ay) * ggx_D(h, p->ax, p->ay) / (4.0f * wo.z);
+    return ok ? ps * spec + (1.0f - ps) * wi.z * INV_PI_F : LF(0.0f);
+}
+
+inline li rough_plastic_sample(const RoughPlastic* p, lv3 wo, lf u_lobe, lv2 u, BsdfSample* s) {
+    lf ps = rough_plastic_spec_prob(p, wo);
+    li spec = u_lobe < ps;
+    lv3 wi = v3_splat(LF(0.0f));
+    if (lany(spec)) {
+        lv3 h = ggx_sample_visible(wo, u, p->ax, p->ay);
+        wi = v3_sub(v3_scale(h, 2.0f * v3_dot(wo, h)), wo);
+    }
+    if (!lall(spec)) wi = v3_sel(spec, wi, square_to_cosine_hemisphere(u));
+    s->wi = wi;
+    s->pdf = rough_plastic_pdf(p, wo, wi);
+    li ok = (wo.z > 0.0f) & (wi.z > 0.0f) & (s->pdf > 0.0f);
+    s->pdf = ok ? s->pdf : LF(0.0f);
+    s->weight = v3_scale(rough_plastic_eval(p, wo, wi), ok ? 1.0f / s->pdf : LF(0.0f));
+    s->delta = LI(0);
+    s->eta = LF(1.0f);
+    return ok;
+}
+
+#endif
