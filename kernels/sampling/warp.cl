@@ -71,4 +71,19 @@ inline lv2 square_to_uniform_triangle(lv2 u) {
     return v2(1.0f - s, u.y * s);
 }
 
+// Unit disk, Shirley & Chiu's concentric map (pbrt-v4 section A.5.1,
+// SampleUniformDiskConcentric): squares of [-1,1]^2 go to rings, so strata stay
+// compact (the thin lens's aperture samples). pdf 1/pi (square_to_disk_pdf).
+inline lv2 square_to_disk_concentric(lv2 u) {
+    lf ox = 2.0f * u.x - 1.0f, oy = 2.0f * u.y - 1.0f;
+    li xmaj = lf_abs(ox) > lf_abs(oy);
+    lf r = xmaj ? ox : oy;
+    lf num = xmaj ? oy : ox;
+    lf den = r != 0.0f ? r : LF(1.0f);
+    // theta = pi/4 (oy/ox) or pi/2 - pi/4 (ox/oy), as turns (>= 0 for sincos_2pi)
+    lf turns = xmaj ? 1.0f + 0.125f * (num / den) : 0.25f - 0.125f * (num / den);
+    lv2 sc = sincos_2pi(turns);
+    return v2(r * sc.y, r * sc.x);
+}
+
 #endif
