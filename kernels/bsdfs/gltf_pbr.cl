@@ -60,7 +60,7 @@ inline lv3 gltf_pbr_eval(const GltfPbr* g, lv3 wo, lv3 wi) {
     ok = ok & (hl > 0.0f);
     h = v3_scale(h, lf_rsqrt(ok ? hl : LF(1.0f)));
     lv3 F = fresnel_schlick(g->f0, lf_abs(v3_dot(wo, h)));
-    lf spec = ggx_D(h, g->ax, g->ay) * ggx_G1(wo, g->ax, g->ay) * ggx_G1(wi, g->ax, g->ay) / (4.0f * wo.z);
+    lf spec = ggx_D(h, g->ax, g->ay) * ggx_G2_separable(wo, wi, g->ax, g->ay) / (4.0f * wo.z);
     lf dk = wi.z * INV_PI_F;
     lv3 f = v3((1.0f - F.x) * g->c_diff.x * dk + F.x * spec, (1.0f - F.y) * g->c_diff.y * dk + F.y * spec,
                (1.0f - F.z) * g->c_diff.z * dk + F.z * spec);

@@ -60,6 +60,10 @@ inline lf ggx_G1(lv3 w, lf ax, lf ay) { return 1.0f / (1.0f + ggx_lambda(w, ax, 
 // Height-correlated masking-shadowing (Heitz 2014 eq. 99), for reflection and transmission alike.
 inline lf ggx_G2(lv3 wo, lv3 wi, lf ax, lf ay) { return 1.0f / (1.0f + ggx_lambda(wo, ax, ay) + ggx_lambda(wi, ax, ay)); }
 
+// The separable form G1(wo) G1(wi): what Mitsuba 3's microfacet plugins and the glTF 2.0
+// specification's formula use (uncorrelated heights; a little darker than G2 at grazing angles).
+inline lf ggx_G2_separable(lv3 wo, lv3 wi, lf ax, lf ay) { return ggx_G1(wo, ax, ay) * ggx_G1(wi, ax, ay); }
+
 // Heitz 2018 listing 1: a visible normal for wo (wo.z > 0) from u in [0,1)^2.
 inline lv3 ggx_sample_visible(lv3 wo, lv2 u, lf ax, lf ay) {
     // the view direction in the hemisphere configuration (the distribution stretched to alpha = 1)
