@@ -439,3 +439,58 @@ def test_diffuse_fresnel_reflectance():
     # reciprocity of the energy exchange: 1 - F_dr(1/η) = (1 - F_dr(η)) / η²
     for eta in (1.2, 1.5, 2.0):
         assert abs((1 - diffuse_fresnel_reflectance(1 / eta)) - (1 - diffuse_fresnel_reflectance(eta)) / eta**2) < 1e-9
+
+
+def gltf_brdf_f64(base, metallic, roughness, wo, wi):
+    """glTF 2.0 Appendix B (B.3.5's implementation), float64, in the specification's own terms (N = +z, V = wo, L = wi)."""
+    base = np.asarray(base, float)
+    a = roughness**2
+    h = (wo + wi) / np.linalg.norm(wo + wi)
+    nl, nv, nh, vh = wi[2], wo[2], h[2], abs(wo @ h)
+    c_diff = base * (1 - metallic)
+    f0 = 0.04 * (1 - metallic) + base * metallic
+    F = f0 + (1 - f0) * (1 - vh) ** 5
+    D = a**2 / (np.pi * (nh**2 * (a**2 - 1) + 1) ** 2)
+    V = 1 / ((nl + np.sqrt(a**2 + (1 - a**2) * nl**2)) * (nv + np.sqrt(a**2 + (1 - a**2) * nv**2)))
+    return (1 - F) * c_diff / np.pi + F * D * V
+
+
+@pytest.mark.parametrize("metallic,roughness", [(0.0, 0.3), (1.0, 0.6), (0.4, 0.9)])
+def test_gltf_is_the_specifications_brdf(prog, metallic, roughness):
+    base = (0.9, 0.5, 0.2)
+    p = params(c0=base, metallic=metallic, roughness=roughness)
+    rng = np.random.default_rng(13)
+    for wo, wi in zip(_random_dirs(rng, 40), _random_dirs(rng, 40), strict=False):
+        f, _ = prog.eval(GLTF, p, np.array([*wo, 0], np.float32), wi[None])
+        np.testing.assert_allclose(f[0], gltf_brdf_f64(base, metallic, roughness, wo, wi) * wi[2], rtol=1e-4, atol=1e-7)
+
+
+def rough_dielectric_albedo_f64(theta_o, ax, ay, eta):
+    """∫ D_wo(h) [F G2(wo, w_r) + (1 - F) G2(wo, w_t)] / G1(wo) dh: the energy a rough dielectric keeps (reflected
+    plus refracted, the refracted radiance's 1/η² undone), single scattering, float64, wo above the surface."""
+    wo = np.array([np.sin(theta_o), 0.0, np.cos(theta_o)])
+    h, w = hemisphere_quadrature(n_theta_cells=120, n_phi=256, order=10)
+    lam = lambda v: ggx_lambda_f64(v, ax, ay)
+    lam_o = lam(wo[None])[0]
+    c = h @ wo
+    vis = np.where(c > 0, ggx_D_f64(h, ax, ay) * c / (wo[2] * (1 + lam_o)), 0.0)
+    F = fresnel_f64(np.clip(c, 1e-12, 1), eta)
+    wr = 2 * c[..., None] * h - wo
+    cos_t = np.sqrt(np.clip(1 - (1 - c**2) / eta**2, 0, None))
+    wt = -wo / eta + (c / eta - cos_t)[..., None] * h
+    with np.errstate(divide="ignore", invalid="ignore"):
+        keep_r = np.where(wr[..., 2] > 0, (1 + lam_o) / (1 + lam_o + lam(wr)), 0.0)
+        keep_t = np.where(wt[..., 2] < 0, (1 + lam_o) / (1 + lam_o + lam(wt)), 0.0)
+    return float(np.sum(vis * (F * keep_r + (1 - F) * keep_t) * w))
+
+
+@pytest.mark.parametrize("ax,ay,theta", [(0.2, 0.2, 30.0), (0.6, 0.6, 70.0), (0.15, 0.5, 50.0)])
+def test_rough_dielectric_energy_is_the_single_scattering_albedo(prog, ax, ay, theta):
+    eta = 1.5
+    wo = _wo(theta)
+    _, _, weight, eta_s = prog.sample(DIELECTRIC, params(ax=ax, ay=ay, eta=eta), wo, n=400_000)
+    ok = eta_s >= 0
+    kept = np.where(ok, weight[:, 0] * np.where(ok, eta_s, 1.0) ** 2, 0.0).mean()  # refracted: × η² undoes 1/η²
+    ref = rough_dielectric_albedo_f64(np.radians(theta), ax, ay, eta)
+    assert ref < 1.0
+    assert abs(kept - ref) < 2.5e-3, f"sampled albedo {kept:.5f}, numeric {ref:.5f}"
