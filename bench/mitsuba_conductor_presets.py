@@ -39,7 +39,8 @@ def measure() -> dict:
             t = math.radians(a)
             si = mi.SurfaceInteraction3f()
             si.wi = mi.Vector3f(math.sin(t), 0.0, math.cos(t))
-            si.n = si.sh_frame.n = mi.Vector3f(0, 0, 1)
+            si.n = mi.Normal3f(0, 0, 1)
+            si.sh_frame = mi.Frame3f(mi.Vector3f(0, 0, 1))
             _, weight = bsdf.sample(mi.BSDFContext(), si, 0.5, mi.Point2f(0.5, 0.5))
             reflectance.append([float(weight[i]) for i in range(3)])
         out["materials"][name] = {"eta": eta, "k": k, "reflectance": reflectance}

@@ -47,12 +47,12 @@ inline lf ggx_D(lv3 h, lf ax, lf ay) {
     return h.z > 0.0f ? d : LF(0.0f);
 }
 
-// Smith's Lambda(w) for GGX: infinite (G1 = 0) at grazing w.z = 0.
+// Smith's Lambda(w) for GGX: 1e30 (G1 = 0) at grazing w.z = 0 (finite for fast-math builds).
 inline lf ggx_lambda(lv3 w, lf ax, lf ay) {
     lf z2 = w.z * w.z;
     lf a2t2 = (ax * ax * w.x * w.x + ay * ay * w.y * w.y) / z2;
     lf l = 0.5f * (lf_sqrt(1.0f + a2t2) - 1.0f);
-    return z2 > 0.0f ? l : LF(3.0e38f);
+    return z2 > 0.0f ? l : LF(1.0e30f);  // finite: G2 of two grazing directions stays 1/(1 + 2e30), not 1/inf
 }
 
 inline lf ggx_G1(lv3 w, lf ax, lf ay) { return 1.0f / (1.0f + ggx_lambda(w, ax, ay)); }
