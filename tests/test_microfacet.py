@@ -125,6 +125,14 @@ __kernel void vndf_sample_k(float4 wo, float ax, float ay, uint seed, int n, __g
     out[i] = (float4)(h, ggx_visible_pdf(wo.xyz, h, ax, ay));
 }
 
+// the F82-tint Fresnel of p's c0 = F0, c1 = tint at cos = cs[i]
+__kernel void f82_k(__global const float* p, int n, __global const float* cs, __global float4* out) {
+    int i = get_global_id(0);
+    if (i >= n) return;
+    ConductorFresnel f = cond(K_COND_F82, p);
+    out[i] = (float4)(conductor_fresnel_eval(&f, cs[i]), 0.0f);
+}
+
 // (D(h), D_wo(h), Lambda(h as a direction), G2(wo, h as wi))
 __kernel void ggx_terms_k(float4 wo, float ax, float ay, int n, __global const float4* hs, __global float4* out) {
     int i = get_global_id(0);
@@ -158,6 +166,7 @@ class Program:
         self.eval_k = cl.Kernel(program, "bsdf_eval_k")
         self.vndf_k = cl.Kernel(program, "vndf_sample_k")
         self.terms_k = cl.Kernel(program, "ggx_terms_k")
+        self.f82_k = cl.Kernel(program, "f82_k")
 
     def _buf(self, a):
         import pyopencl as cl
@@ -190,6 +199,10 @@ class Program:
     def vndf(self, wo, ax, ay, n=N, seed=5):
         (o,) = self._run(self.vndf_k, n, wo, np.float32(ax), np.float32(ay), np.uint32(seed), np.int32(n))
         return o[:, :3], o[:, 3]
+
+    def f82(self, p, cos):
+        (o,) = self._run(self.f82_k, len(cos), self._buf(p), np.int32(len(cos)), self._buf(np.asarray(cos, np.float32)))
+        return o[:, :3]
 
     def terms(self, wo, ax, ay, hs):
         flat = self._dirs(hs)
@@ -494,3 +507,16 @@ def test_rough_dielectric_energy_is_the_single_scattering_albedo(prog, ax, ay, t
     ref = rough_dielectric_albedo_f64(np.radians(theta), ax, ay, eta)
     assert ref < 1.0
     assert abs(kept - ref) < 2.5e-3, f"sampled albedo {kept:.5f}, numeric {ref:.5f}"
+
+
+def test_f82_tint_fresnel(prog):
+    """Hoffman 2023: F(1) = F0, F(0) = 1, the dip F(1/7) = tint × Schlick(1/7), and tint = 1 is Schlick."""
+    f0, tint = np.array([0.9, 0.6, 0.3]), np.array([0.8, 0.9, 1.0])
+    mu = np.array([1.0, 0.0, 1 / 7, 0.5, 0.05])
+    got = prog.f82(params(c0=f0, c1=tint, c2=(1, 1, 1)), mu)
+    schlick = f0[None, :] + (1 - f0[None, :]) * (1 - mu[:, None]) ** 5
+    np.testing.assert_allclose(got[0], f0, rtol=1e-6)
+    np.testing.assert_allclose(got[1], 1.0, rtol=1e-6)
+    np.testing.assert_allclose(got[2], tint * schlick[2], rtol=1e-5)
+    plain = prog.f82(params(c0=f0, c1=(1, 1, 1), c2=(0.5, 0.5, 0.5)), mu)
+    np.testing.assert_allclose(plain, 0.5 * schlick, rtol=1e-5)  # c2 scales (specular_reflectance)
