@@ -6,7 +6,7 @@ functions on 16-lane packets whose lanes take different branches (reflect or
 refract, specular or diffuse lobe, Fresnel mode, above or below the surface). Here
 both builds evaluate the same inputs: GGX visible normals, every new BSDF's
 sample / eval / pdf, the envmap's sample and pdf, the thin lens, the
-orthographic camera and the concentric disk.
+orthographic camera and the concentric disk, built with the path tracer's options (-cl-mad-enable).
 """
 
 from __future__ import annotations
@@ -136,7 +136,7 @@ def test_sixteen_lanes_compute_what_one_lane_does(device, ax, ay):
     prelude = f"#define FDR_INT {diffuse_fresnel_reflectance(1 / 1.5):.8f}f\n"
     outs = []
     for lanes in (1, 16):
-        prog = device.program(kernels.source_from_text(LANE_KERNEL, f"#define LANES {lanes}\n" + prelude))
+        prog = device.program(kernels.source_from_text(LANE_KERNEL, f"#define LANES {lanes}\n" + prelude), ("-cl-mad-enable",))
         out = cl.Buffer(device.ctx, mf.WRITE_ONLY, 4 * NV * n)
         cl.Kernel(prog, "lanes_k")(
             device.queue,
