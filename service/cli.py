@@ -10,16 +10,30 @@ Farm client commands talk HTTP to the API named by ``--url`` / ``CLFARM_URL``:
 (a private Redis on a unix socket, the API, a worker). ``--in-process``
 renders in this process instead (the worker is imported only then).
 
+The files a scene names (meshes, textures, the volume grid) must be inside
+the scene file's folder, after resolving ``..`` and symlinks: a scene from
+elsewhere cannot make ``submit`` upload ``~/.ssh/id_rsa``. ``--allow-outside-files``
+lifts that for a scene you trust.
+
+Every option that a setting backs shows its ``CLFARM_*`` variable and default
+in ``--help`` (typer's ``envvar=``); `up` stops everything it started on
+SIGINT (Ctrl-C), SIGTERM and SIGHUP alike.
+
 Exit codes: 0 done; 1 the job failed or was cancelled; 2 bad input (the
-scene's field-naming messages are printed); 3 the farm cannot be reached.
+scene's field-naming messages are printed); 3 the farm cannot be reached (or
+`up` could not start it, or its API died).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import signal
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import typer
@@ -27,7 +41,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from .settings import Settings
+from .settings import Settings, without_password
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="clfarm: a distributed OpenCL render farm.")
 console = Console(stderr=True)
@@ -37,13 +51,28 @@ EXIT_FAILED, EXIT_BAD_INPUT, EXIT_UNREACHABLE = 1, 2, 3
 
 
 # -- settings -----------------------------------------------------------------------------
+def _default(name: str) -> str:
+    """A setting's default as --help shows it (the Settings class is the one place defaults live)."""
+    field = Settings.model_fields[name]
+    return str(field.default_factory() if field.default_factory is not None else field.default)  # type: ignore[call-arg]
+
+
+def _show_version(value: bool) -> None:
+    if value:
+        from . import __version__
+
+        out.print(f"clfarm {__version__}", highlight=False)
+        raise typer.Exit()
+
+
 @app.callback()
 def _global(
     ctx: typer.Context,
-    url: str | None = typer.Option(None, "--url", help="API of a running farm [env CLFARM_URL]"),
-    redis_url: str | None = typer.Option(None, "--redis-url", help="the farm's Redis [env CLFARM_REDIS_URL]"),
-    token: str | None = typer.Option(None, "--token", help="bearer token [env CLFARM_TOKEN]"),
-    data: Path | None = typer.Option(None, "--data", help="storage directory [env CLFARM_DATA]"),
+    url: str | None = typer.Option(None, "--url", envvar="CLFARM_URL", help="API of a running farm"),
+    redis_url: str | None = typer.Option(None, "--redis-url", envvar="CLFARM_REDIS_URL", help="the farm's Redis"),
+    token: str | None = typer.Option(None, "--token", envvar="CLFARM_TOKEN", help="bearer token"),
+    data: Path | None = typer.Option(None, "--data", envvar="CLFARM_DATA", show_default=_default("data"), help="storage directory"),
+    version: bool = typer.Option(False, "--version", callback=_show_version, is_eager=True, help="print the version and exit"),
 ):
     """Flags override the CLFARM_* environment variables (one Settings class)."""
     overrides = {k: v for k, v in {"url": url, "redis_url": redis_url, "token": token, "data": data}.items() if v is not None}
@@ -108,11 +137,13 @@ def _fail_on_errors(fn):
 
 
 # -- submitting and watching ----------------------------------------------------------------
-def _submit(settings: Settings, client, scene_path: Path, priority: int, spp: int | None, client_token: str | None) -> dict:
+def _submit(
+    settings: Settings, client, scene_path: Path, priority: int, spp: int | None, client_token: str | None, allow_outside: bool
+) -> dict:
     from .client import apply_overrides, load_scene_file, prepare_scene
 
     data = apply_overrides(load_scene_file(scene_path), spp)
-    data = prepare_scene(data, scene_path.parent, client, settings.limits)
+    data = prepare_scene(data, scene_path.parent, client, settings.limits, allow_outside=allow_outside)
     return client.submit(data, priority=priority, client_token=client_token)
 
 
@@ -181,6 +212,9 @@ def _report_end(job: dict) -> int:
     return EXIT_FAILED
 
 
+_ALLOW_OUTSIDE_HELP = "also upload files the scene names outside its own folder (through .. , an absolute path or a symlink)"
+
+
 @app.command()
 @_fail_on_errors
 def submit(
@@ -190,11 +224,12 @@ def submit(
     spp: int | None = typer.Option(None, "--spp", min=1, help="override the samples per pixel"),
     client_token: str | None = typer.Option(None, "--client-token", help="idempotency key: resubmitting returns the same job"),
     wait: bool = typer.Option(False, "--wait", help="watch until the job ends"),
+    allow_outside: bool = typer.Option(False, "--allow-outside-files", help=_ALLOW_OUTSIDE_HELP),
 ):
-    """Upload the scene's meshes and submit it; prints the job id."""
+    """Upload the files the scene names (meshes, textures, volume grid) and submit it; prints the job id."""
     settings = _settings(ctx)
     with _client(settings) as client:
-        res = _submit(settings, client, scene, priority, spp, client_token)
+        res = _submit(settings, client, scene, priority, spp, client_token, allow_outside)
         out.print(res["id"])
         if wait:
             raise typer.Exit(_report_end(_watch(client, res["id"])))
@@ -336,67 +371,128 @@ def _worker_task(w: dict) -> str:
 @app.command()
 def serve(
     ctx: typer.Context,
-    host: str | None = typer.Option(None, "--host", help="[env CLFARM_HOST, default 127.0.0.1]"),
-    port: int | None = typer.Option(None, "--port", help="[env CLFARM_PORT, default 8000]"),
+    host: str | None = typer.Option(None, "--host", envvar="CLFARM_HOST", show_default=_default("host"), help="address to listen on"),
+    port: int | None = typer.Option(None, "--port", envvar="CLFARM_PORT", show_default=_default("port"), help="port to listen on"),
+    fd: int | None = typer.Option(None, "--fd", hidden=True, help="serve on this inherited listening socket (clfarm up passes one)"),
 ):
-    """Run the API (needs CLFARM_REDIS_URL and a storage directory, CLFARM_DATA)."""
+    """Run the API (needs CLFARM_REDIS_URL, and CLFARM_REDIS_PASSWORD unless the URL has it, and a storage directory, CLFARM_DATA)."""
+    import socket
+
     import uvicorn
 
     from .api.app import create_app
 
+    os.umask(0o077)  # the storage directory is the farm's only: files 0600, folders 0700
     settings = _settings(ctx, host=host, port=port)
     if not settings.redis_url:
         console.print("[red]clfarm serve needs a Redis[/]: set CLFARM_REDIS_URL (or run `clfarm up`)")
         raise typer.Exit(EXIT_UNREACHABLE) from None
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="warning", timeout_graceful_shutdown=5)
+    config = uvicorn.Config(create_app(settings), host=settings.host, port=settings.port, log_level="warning", timeout_graceful_shutdown=5)
+    # With --fd the socket is already bound and listening (the farm that started us claimed the port).
+    uvicorn.Server(config).run(sockets=[socket.socket(fileno=fd)] if fd is not None else None)
 
 
 @app.command()
 def worker(ctx: typer.Context):
-    """Run a worker (needs CLFARM_REDIS_URL and CLFARM_URL; waits for both with backoff)."""
+    """Run a worker (needs CLFARM_REDIS_URL, CLFARM_REDIS_PASSWORD unless the URL has it, and CLFARM_URL; waits for both with backoff).
+
+    CLFARM_WORKER_TOKEN is its token, CLFARM_WORKER_ID its name, CLFARM_ASSET_CACHE_DIR its asset cache.
+    """
     from worker.loop import run
 
+    os.umask(0o077)  # its asset cache is the farm's only
     run(_settings(ctx))
+
+
+@contextlib.contextmanager
+def _signals_stop() -> Iterator[None]:
+    """SIGTERM and SIGHUP stop the block as Ctrl-C does (KeyboardInterrupt), so its ``finally`` runs."""
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+@contextlib.contextmanager
+def _signals_ignored() -> Iterator[None]:
+    """While a farm stops: a second Ctrl-C or SIGTERM must not cut the stop short (and leave Redis running)."""
+    previous = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _stop_farm(farm) -> None:
+    with _signals_ignored():
+        farm.stop()
 
 
 @app.command()
 def up(
     ctx: typer.Context,
-    n_workers: int | None = typer.Option(None, "--workers", "-w", min=0, help="worker processes [env CLFARM_WORKERS, default 1]"),
-    port: int | None = typer.Option(None, "--port", help="API port [default 8000]"),
+    n_workers: int | None = typer.Option(
+        None, "--workers", "-w", min=0, envvar="CLFARM_WORKERS", show_default=_default("workers"), help="worker processes"
+    ),
+    port: int | None = typer.Option(None, "--port", envvar="CLFARM_PORT", show_default=_default("port"), help="API port"),
 ):
-    """The whole farm here: Redis (private, on a unix socket, unless CLFARM_REDIS_URL), the API and N workers."""
+    """The whole farm here: Redis (private, on a unix socket, with a password, unless CLFARM_REDIS_URL), the API and N workers.
+
+    Ctrl-C, SIGTERM or SIGHUP stops all of it; a port already taken is an error before anything starts.
+    """
     from .localfarm import LocalFarm
 
+    os.umask(0o077)  # the data directory, logs and Redis files are the farm's only
     settings = _settings(ctx)
     farm = LocalFarm(settings, workers=settings.workers if n_workers is None else n_workers, port=port or settings.port)
+    code = 0
     try:
-        farm.start()
-    except Exception as e:
-        console.print(f"[red]the farm did not start:[/] {e}", highlight=False)
-        raise typer.Exit(EXIT_UNREACHABLE) from None
-    console.print(f"farm up: API {farm.url}  Redis {farm.redis_url}  {len(farm.workers)} worker(s)  data {farm.data}")
-    console.print(f"  export CLFARM_URL={farm.url}    logs in {farm.logs}    Ctrl-C stops everything")
-    console.print(f"  dashboard {farm.url}/" + ("  (sign in with the client token, CLFARM_TOKEN)" if settings.token else ""))
-    farm.start_supervisor(
-        on_restart=lambda i, code: console.print(
-            f"[yellow]worker {i} exited with {code}; restarted it[/] (see {farm.logs / f'worker{i}.log'})", highlight=False
-        )
-    )
-    try:
-        while True:
-            time.sleep(0.5)
-            if farm.api is not None and farm.api.poll() is not None:
-                console.print(f"[red]the API exited[/]; see {farm.logs / 'api.log'}")
-                break
-    except KeyboardInterrupt:
-        console.print("stopping: workers give back their tiles, then the API and Redis stop")
+        with _signals_stop():
+            try:
+                farm.start()
+            except KeyboardInterrupt:
+                raise
+            except Exception as e:
+                console.print(f"[red]the farm did not start:[/] {e}", highlight=False)
+                raise typer.Exit(EXIT_UNREACHABLE) from None
+            if farm.redis is not None and farm.redis.took_over:
+                console.print(f"[yellow]{farm.redis.took_over}[/]", highlight=False)
+            console.print(
+                f"farm up: API {farm.url}  Redis {without_password(farm.redis_url)}  {len(farm.workers)} worker(s)  data {farm.data}",
+                highlight=False,
+            )
+            console.print(f"  export CLFARM_URL={farm.url}    logs in {farm.logs}    Ctrl-C stops everything")
+            console.print(f"  dashboard {farm.url}/" + ("  (sign in with the client token, CLFARM_TOKEN)" if settings.token else ""))
+            farm.start_supervisor(
+                on_restart=lambda i, code: console.print(
+                    f"[yellow]worker {i} exited with {code}; restarted it[/] (see {farm.logs / f'worker{i}.log'})", highlight=False
+                )
+            )
+            while True:
+                time.sleep(0.5)
+                if farm.api is not None and farm.api.poll() is not None:
+                    console.print(f"[red]the API exited with {farm.api.returncode}[/]; see {farm.logs / 'api.log'}:", highlight=False)
+                    console.print(farm.log_tail("api"), markup=False, highlight=False)
+                    code = EXIT_UNREACHABLE
+                    break
+    except KeyboardInterrupt as e:
+        why = f" ({e.args[0]})" if e.args else ""
+        console.print(f"stopping{why}: workers give back their tiles, then the API and Redis stop", highlight=False)
     finally:
-        farm.stop()
+        _stop_farm(farm)
+    if code:
+        raise typer.Exit(code)
 
 
 # -- render -----------------------------------------------------------------------------
-def _render_in_process(settings: Settings, scene_path: Path, data: dict, output: Path, preview: Path | None) -> None:
+def _render_in_process(settings: Settings, scene_path: Path, data: dict, output: Path, preview: Path | None, allow_outside: bool) -> None:
     from . import __version__
     from .imaging.exr import frame_metadata, write_exr
     from .imaging.preview import write_png
@@ -408,27 +504,28 @@ def _render_in_process(settings: Settings, scene_path: Path, data: dict, output:
 
     from .client import check_named_files
 
-    check_named_files(scene, scene_path.parent)
+    check_named_files(scene, scene_path.parent, allow_outside=allow_outside)
 
     total = len(tile_grid(scene.film))
     with Progress(
         TextColumn("[bold]rendering"), BarColumn(), MofNCompleteColumn(), TextColumn("tiles"), TimeElapsedColumn(), console=console
     ) as bar:
         task = bar.add_task("render", total=total)
-        image, seconds = render_frame(
-            scene, AssetSource(base_dir=scene_path.parent), progress=lambda done, n: bar.update(task, completed=done, total=n)
-        )
+        assets = AssetSource(base_dir=scene_path.parent, confine=not allow_outside)
+        image, seconds = render_frame(scene, assets, progress=lambda done, n: bar.update(task, completed=done, total=n))
     write_exr(output, image, frame_metadata(scene, seconds, __version__), half=scene.film.half)
     if preview:
         write_png(preview, image)
     console.print(f"wrote {output} in {seconds:.2f} s")
 
 
-def _render_on_farm(settings: Settings, url: str, scene_path: Path, data: dict, output: Path, preview: Path | None) -> int:
+def _render_on_farm(
+    settings: Settings, url: str, scene_path: Path, data: dict, output: Path, preview: Path | None, allow_outside: bool
+) -> int:
     from .client import FarmClient, prepare_scene
 
     with FarmClient(url, settings.token) as client:
-        farm_scene = prepare_scene(data, scene_path.parent, client, settings.limits)
+        farm_scene = prepare_scene(data, scene_path.parent, client, settings.limits, allow_outside=allow_outside)
         res = client.submit(farm_scene)
         job = _watch(client, res["id"])
         code = _report_end(job)
@@ -450,19 +547,21 @@ def render(
     preview: Path | None = typer.Option(None, "--preview", help="also write a PNG preview"),
     in_process: bool = typer.Option(False, "--in-process", help="render in this process, without a farm"),
     n_workers: int = typer.Option(1, "--workers", min=1, help="workers of the temporary farm"),
+    allow_outside: bool = typer.Option(False, "--allow-outside-files", help=_ALLOW_OUTSIDE_HELP),
 ):
     """Render a scene to an EXR: through the configured farm, or a temporary local one."""
-    from .client import apply_overrides, load_scene_file
+    from .client import apply_overrides, check_named_files, load_scene_file
     from .scene import validate_scene
 
     settings = _settings(ctx)
     data = apply_overrides(load_scene_file(scene), spp)
-    validate_scene(data, settings.limits)  # a bad scene fails here, before any farm starts
+    # A bad scene, or a file it names that is missing or outside its folder, fails here, before any farm starts.
+    check_named_files(validate_scene(data, settings.limits), scene.parent, allow_outside=allow_outside)
     if in_process:
-        _render_in_process(settings, scene, data, output, preview)
+        _render_in_process(settings, scene, data, output, preview, allow_outside)
         return
     if settings.url:
-        raise typer.Exit(_render_on_farm(settings, settings.url, scene, data, output, preview))
+        raise typer.Exit(_render_on_farm(settings, settings.url, scene, data, output, preview, allow_outside))
     from .localfarm import LocalFarm
 
     with tempfile.TemporaryDirectory(prefix="clfarm-") as tmp:
@@ -470,15 +569,18 @@ def render(
         farm = LocalFarm(settings, workers=n_workers, data_dir=tmp, redis_url="")
         console.print("starting a temporary local farm (set CLFARM_URL to use a running one)")
         try:
-            farm.start()
-        except Exception as e:
-            console.print(f"[red]the temporary farm did not start:[/] {e}", highlight=False)
-            raise typer.Exit(EXIT_UNREACHABLE) from None
-        farm.start_supervisor()
-        try:
-            code = _render_on_farm(settings, farm.url, scene, data, output, preview)
+            with _signals_stop():
+                try:
+                    farm.start()
+                except KeyboardInterrupt:
+                    raise
+                except Exception as e:
+                    console.print(f"[red]the temporary farm did not start:[/] {e}", highlight=False)
+                    raise typer.Exit(EXIT_UNREACHABLE) from None
+                farm.start_supervisor()
+                code = _render_on_farm(settings, farm.url, scene, data, output, preview, allow_outside)
         finally:
-            farm.stop()
+            _stop_farm(farm)
         raise typer.Exit(code)
 
 

@@ -2,7 +2,10 @@
 
 `prepare_scene` turns a scene file into a farm scene: every mesh and the
 volume's density grid named by ``file`` (a path relative to the scene file)
-is uploaded as an asset and named by its sha256 instead. `FarmClient.events` follows a job's SSE stream
+is uploaded as an asset and named by its sha256 instead. Only files inside the
+scene file's folder, once ``..`` and symlinks are resolved (`resolve_named_file`),
+unless the caller allows the others: a scene from elsewhere must not make the
+CLI upload ``../../.ssh/id_rsa`` or ``/etc/shadow``. `FarmClient.events` follows a job's SSE stream
 and reconnects with ``Last-Event-ID`` (backing off) when the API restarts.
 """
 
@@ -204,15 +207,32 @@ def apply_overrides(data: dict, spp: int | None = None) -> dict:
     return data
 
 
-def _read_named_file(base_dir: Path, name: str, where: str) -> bytes:
+def outside_folder_message(where: str, name: str, folder: Path, resolved: Path) -> str:
+    shown = f"{name} (which resolves to {resolved})" if str(resolved) != name else name
+    return f"{where}: {shown} is outside the scene's folder {folder}; pass --allow-outside-files to use it anyway"
+
+
+def resolve_named_file(base_dir: Path, name: str, where: str, allow_outside: bool = False) -> Path:
+    """The real path of a file a scene names (relative to the scene file's folder), or a SceneError
+    naming the field when it resolves (``..``, an absolute path, symlinks) outside that folder."""
+    from .scene import SceneError
+
+    folder = Path(base_dir).resolve()
+    path = (folder / name).resolve()  # an absolute name replaces the folder
+    if not allow_outside and not path.is_relative_to(folder):
+        raise SceneError([outside_folder_message(where, name, folder, path)])
+    return path
+
+
+def _read_named_file(base_dir: Path, name: str, where: str, allow_outside: bool = False) -> bytes:
     """The bytes of a file a scene names (relative to the scene file), or a SceneError naming the field."""
-    path = Path(name) if Path(name).is_absolute() else Path(base_dir) / name
+    path = resolve_named_file(base_dir, name, where, allow_outside)
     try:
         return path.read_bytes()
     except OSError as e:
         from .scene import SceneError
 
-        raise SceneError([f"{where}: cannot read {path}: {e.strerror}"]) from None
+        raise SceneError([f"{where}: cannot read {name}: {e.strerror}"]) from None
 
 
 def named_files(scene) -> list[tuple[str, str]]:
@@ -224,34 +244,42 @@ def named_files(scene) -> list[tuple[str, str]]:
     return out
 
 
-def check_named_files(scene, base_dir: Path) -> None:
-    """A SceneError naming each field whose file cannot be read (before anything renders)."""
+def check_named_files(scene, base_dir: Path, allow_outside: bool = False) -> None:
+    """A SceneError naming each field whose file is outside the scene's folder or cannot be read (before anything renders)."""
     import os
 
     from .scene import SceneError
 
     bad = []
     for where, name in named_files(scene):
-        path = Path(name) if Path(name).is_absolute() else Path(base_dir) / name
+        try:
+            path = resolve_named_file(base_dir, name, where, allow_outside)
+        except SceneError as e:
+            bad += e.messages
+            continue
         if not path.is_file() or not os.access(path, os.R_OK):
-            bad.append(f"{where}: cannot read {path}: {'not a readable file' if path.exists() else 'no such file'}")
+            bad.append(f"{where}: cannot read {name}: {'not a readable file' if path.exists() else 'no such file'}")
     if bad:
         raise SceneError(bad)
 
 
-def prepare_scene(data: dict, base_dir: Path, client: FarmClient, limits: Limits) -> dict:
-    """Validate locally, upload the mesh, texture and volume files the scene names by path, and name them by hash instead."""
+def prepare_scene(data: dict, base_dir: Path, client: FarmClient, limits: Limits, allow_outside: bool = False) -> dict:
+    """Validate locally, upload the mesh, texture and volume files the scene names by path, and name them by hash instead.
+
+    Files outside the scene's folder are refused (every such field named) unless ``allow_outside``.
+    """
     scene = validate_scene(data, limits)  # SceneError with field-naming messages
+    check_named_files(scene, base_dir, allow_outside)  # every bad file at once, before anything is uploaded
     data = copy.deepcopy(data)
     for i, name in scene.file_refs():
-        blob = _read_named_file(base_dir, name, f"shapes[{i}].file")
+        blob = _read_named_file(base_dir, name, f"shapes[{i}].file", allow_outside)
         shape = data["shapes"][i]
         shape.pop("file", None)
         shape["asset"] = client.upload_asset(blob)
         shape["format"] = scene.shapes[i].format
     formats = {w: getattr(t, "format", None) for w, _, t in scene.textures()}  # image textures have one
     for where, keys, name in scene.texture_file_refs():
-        blob = _read_named_file(base_dir, name, f"{where}.file")
+        blob = _read_named_file(base_dir, name, f"{where}.file", allow_outside)
         texture = data
         for k in keys:
             texture = texture[k]
@@ -260,7 +288,7 @@ def prepare_scene(data: dict, base_dir: Path, client: FarmClient, limits: Limits
         texture["format"] = formats[where]
     name = scene.volume_file_ref()
     if name is not None:
-        blob = _read_named_file(base_dir, name, "volume.file")
+        blob = _read_named_file(base_dir, name, "volume.file", allow_outside)
         data["volume"].pop("file", None)
         data["volume"]["asset"] = client.upload_asset(blob)
         data["volume"]["format"] = scene.volume.format

@@ -1,8 +1,8 @@
 """Writing image files with OpenImageIO: always atomically, and to bytes.
 
 `write_image` writes to a temporary file in the target's folder and renames
-it over the target, so a reader never sees half a file (the storage
-directory's invariant). `image_bytes` runs a writer into a temporary file and
+it over the target (`service.atomicfile.atomic_path`: 0600), so a reader never
+sees half a file (the storage directory's invariant). `image_bytes` runs a writer into a temporary file and
 returns its bytes (OpenImageIO's Python binding has no in-memory output).
 """
 
@@ -15,22 +15,22 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomicfile import atomic_path
+
 
 def write_image(path: str | os.PathLike, spec, pixels: np.ndarray) -> None:
     """Write `pixels` with the OpenImageIO ImageSpec `spec`, atomically."""
     import OpenImageIO as oiio
 
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
-    out = oiio.ImageOutput.create(str(tmp))
-    if out is None or not out.open(str(tmp), spec):
-        raise OSError(f"cannot write {path}: {oiio.geterror()}")
-    ok = out.write_image(pixels)
-    out.close()
-    if not ok:
-        tmp.unlink(missing_ok=True)
-        raise OSError(f"cannot write {path}: {oiio.geterror()}")
-    os.replace(tmp, path)
+    with atomic_path(path, suffix=path.suffix) as tmp:
+        out = oiio.ImageOutput.create(str(tmp))
+        if out is None or not out.open(str(tmp), spec):
+            raise OSError(f"cannot write {path}: {oiio.geterror()}")
+        ok = out.write_image(pixels)
+        out.close()
+        if not ok:
+            raise OSError(f"cannot write {path}: {oiio.geterror()}")
 
 
 def image_bytes(write: Callable[[str], None], suffix: str) -> bytes:

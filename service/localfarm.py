@@ -7,7 +7,15 @@ them too. The API and the workers are the same commands a studio runs
 environment (``CLFARM_REDIS_URL``, ``CLFARM_URL``, ``CLFARM_DATA``), each in
 its own session so that Ctrl-C reaches only this process, which then stops
 them in order: workers first (they give back their tiles), then the API,
-then Redis (which flushes its AOF). Their output goes to ``<data>/logs/``.
+then Redis (which flushes its AOF). Their output goes to ``<data>/logs/``
+(0700, its files 0600, like the whole data directory).
+
+The API's port is claimed first, before anything starts: `start` binds and
+listens on it here and hands the listening socket to the API process
+(``clfarm serve --fd``), so a port that something else holds is an error
+(`PortTaken`) before Redis or anything else has started, and whatever answers
+on the port afterwards can only be this farm's own API (no other process can
+accept on that socket), which `wait_ready` relies on.
 
 `supervise` restarts a worker that died (a non-zero exit: a crash, kill -9,
 or a task past ``tile_timeout_seconds``, which a worker can only escape by
@@ -19,7 +27,6 @@ workers on purpose leave it off.
 
 from __future__ import annotations
 
-import ctypes
 import os
 import signal
 import socket
@@ -33,24 +40,37 @@ from pathlib import Path
 
 import httpx
 
+from .atomicfile import make_private, open_private
+from .childprocess import farm_child
 from .redis_server import PrivateRedis
 from .settings import Settings
 
-_PR_SET_PDEATHSIG = 1
+
+class PortTaken(RuntimeError):
+    pass
+
+
+def listen_on(host: str, port: int) -> socket.socket:
+    """A listening TCP socket on (host, port), or `PortTaken` naming what holds it."""
+    sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM)
+    # SO_REUSEADDR lets us rebind past TIME_WAIT; Linux still refuses a port that has a listener.
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((host, port))
+        sock.listen(2048)
+    except OSError as e:
+        sock.close()
+        raise PortTaken(
+            f"port {port} on {host} is taken ({e.strerror}): another process (perhaps another farm) listens on it; "
+            "stop it or choose another port (--port / CLFARM_PORT)"
+        ) from None
+    return sock
 
 
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-def _die_with_parent() -> None:  # runs in the child before exec
-    os.setsid()
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
-    except OSError:
-        pass  # not Linux: children outlive a parent killed with -9
 
 
 def python_env(extra: dict[str, str]) -> dict[str, str]:
@@ -98,6 +118,8 @@ class LocalFarm:
         self.worker_specs: list[_WorkerSpec] = []
         self.restarts = 0
         self.logs = self.data / "logs"
+        self.host = "127.0.0.1"
+        self._listener: socket.socket | None = None
         self._stopping = threading.Event()
         self._supervisor: threading.Thread | None = None
 
@@ -114,9 +136,11 @@ class LocalFarm:
         }
         return python_env({**base, **more})
 
-    def _spawn(self, name: str, args: list[str], env: dict[str, str], module: str = "service.cli") -> subprocess.Popen:
-        self.logs.mkdir(parents=True, exist_ok=True)
-        out = open(self.logs / f"{name}.log", "ab")
+    def _spawn(
+        self, name: str, args: list[str], env: dict[str, str], module: str = "service.cli", pass_fds: tuple[int, ...] = ()
+    ) -> subprocess.Popen:
+        make_private(self.logs)
+        out = open_private(self.logs / f"{name}.log", append=True)
         try:
             return subprocess.Popen(
                 [sys.executable, "-m", module, *args],
@@ -124,15 +148,17 @@ class LocalFarm:
                 stdin=subprocess.DEVNULL,
                 stdout=out,
                 stderr=subprocess.STDOUT,
-                preexec_fn=_die_with_parent,
+                preexec_fn=farm_child,
+                pass_fds=pass_fds,
             )
         finally:
             out.close()
 
     # -- lifecycle ----------------------------------------------------------------------
     def start(self, timeout: float = 60.0) -> LocalFarm:
-        self.data.mkdir(parents=True, exist_ok=True)
+        self.claim_port()  # PortTaken before anything starts
         try:
+            make_private(self.data)
             if not self.redis_url:
                 self.redis = PrivateRedis(self.data, self.settings.redis_server, self.settings.redis_appendfsync).start()
                 self.redis_url = self.redis.url
@@ -144,8 +170,23 @@ class LocalFarm:
             raise
         return self
 
+    def claim_port(self) -> None:
+        """Bind and listen on the API's port (`PortTaken` if something holds it), for `start_api` to hand over."""
+        if self._listener is None:
+            self._listener = listen_on(self.host, self.port)
+
     def start_api(self, timeout: float = 60.0) -> None:
-        self.api = self._spawn("api", ["serve", "--host", "127.0.0.1", "--port", str(self.port)], self.env())
+        self.claim_port()
+        assert self._listener is not None
+        fd = self._listener.fileno()
+        try:
+            self.api = self._spawn(
+                "api", ["serve", "--fd", str(fd), "--host", self.host, "--port", str(self.port)], self.env(), pass_fds=(fd,)
+            )
+        finally:
+            # The API holds the socket now; ours closes, so a dead API leaves the port refusing, not hanging.
+            self._listener.close()
+            self._listener = None
         self.wait_ready(timeout)
 
     def auth_headers(self) -> dict[str, str]:
@@ -154,6 +195,7 @@ class LocalFarm:
         return {"Authorization": f"Bearer {token}"} if token else {}
 
     def wait_ready(self, timeout: float = 60.0) -> None:
+        """Until /readyz answers 200. Only our API process can answer: it holds the only listening socket on the port."""
         deadline = time.monotonic() + timeout
         while True:
             if self.api is not None and self.api.poll() is not None:
@@ -201,7 +243,7 @@ class LocalFarm:
                 spec.not_before = now + min(30.0, 0.5 * 2 ** (len(spec.deaths) - 1)) - 0.5
             if now < spec.not_before:
                 continue
-            with open(self.logs / f"{spec.name}.log", "ab") as f:
+            with open_private(self.logs / f"{spec.name}.log", append=True) as f:
                 f.write(f"--- clfarm: {spec.name} exited with {code}; restarting it\n".encode())
             self.workers[i] = self._spawn(spec.name, spec.args, spec.env, spec.module)
             spec.not_before, spec.started = 0.0, now
@@ -254,6 +296,9 @@ class LocalFarm:
         for w in self.workers:
             self._terminate(w, timeout)
         self.stop_api(timeout)
+        if self._listener is not None:
+            self._listener.close()
+            self._listener = None
         if self.redis is not None:
             self.redis.stop()
 

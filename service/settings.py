@@ -33,7 +33,12 @@ class Settings(BaseSettings):
 
     # -- where the farm is -----------------------------------------------------------
     url: str | None = Field(default=None, description="API base URL of a running farm, e.g. http://farm:8000")
-    redis_url: str | None = Field(default=None, description="redis://host:6379/0 or unix:///path/redis.sock")
+    redis_url: str | None = Field(
+        default=None, description="redis://host:6379/0 or unix:///path/redis.sock (a password may be in it: redis://:PASSWORD@host:6379/0)"
+    )
+    redis_password: str | None = Field(
+        default=None, description="the Redis password (requirepass), for a redis_url without one; see docs/security.md"
+    )
     token: str | None = Field(default=None, description="client token sent to the API")
     worker_token: str | None = Field(default=None, description="worker token (claim tiles, upload results)")
     data: Path = Field(default_factory=_default_data_dir, description="storage directory of the API / local farm")
@@ -94,6 +99,33 @@ class Settings(BaseSettings):
                 overrides[name] = int(raw)
         if overrides:
             object.__setattr__(self, "limits", self.limits.model_copy(update=overrides))
+        if self.redis_password and self.redis_url:
+            object.__setattr__(self, "redis_url", with_password(self.redis_url, self.redis_password))
+
+
+def with_password(url: str, password: str) -> str:
+    """``url`` with ``password`` in it, unless it holds one already (every Redis client of the farm connects by URL)."""
+    from urllib.parse import quote, urlsplit, urlunsplit
+
+    parts = urlsplit(url)
+    if parts.password is not None or "password=" in parts.query:
+        return url
+    user = quote(parts.username or "", safe="")
+    host = parts.netloc.rpartition("@")[2]
+    return urlunsplit(parts._replace(netloc=f"{user}:{quote(password, safe='')}@{host}"))
+
+
+def without_password(url: str | None) -> str:
+    """``url`` with its password (if any) shown as ``***``: for printing."""
+    from urllib.parse import urlsplit, urlunsplit
+
+    if not url:
+        return ""
+    parts = urlsplit(url)
+    if parts.password is None:
+        return url
+    host = parts.netloc.rpartition("@")[2]
+    return urlunsplit(parts._replace(netloc=f"{parts.username or ''}:***@{host}"))
 
 
 @lru_cache(maxsize=1)

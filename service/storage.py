@@ -12,9 +12,11 @@ Layout under the root::
     tmp/                          uploads in progress
 
 Every write goes to a temporary file in the same folder and is then renamed
-over the target, so a reader (or a crash) never sees half a file; a tile
-written twice (at-least-once delivery) is replaced whole by identical bytes.
-Assets and scenes are fsync-ed first; tiles are not (see `put_tile`).
+over the target (`service.atomicfile`), so a reader (or a crash) never sees
+half a file; a tile written twice (at-least-once delivery) is replaced whole by
+identical bytes. Assets and scenes are fsync-ed first; tiles are not (see
+`put_tile`). The root and every folder under it are 0700, every file 0600:
+scenes and images are only the farm's to read.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import shutil
 from collections.abc import AsyncIterator
 from pathlib import Path
 
+from .atomicfile import make_private, open_private, private_dir, tmp_name, write_atomic
 from .scene.types import SHA256
 
 JOB_ID = re.compile(r"^[0-9a-z]{6,32}$")
@@ -38,40 +41,22 @@ class TooLarge(Exception):
         super().__init__(f"upload exceeds the limit of {limit} bytes")
 
 
-def _tmp_name(target: Path) -> Path:
-    return target.with_name(f".{target.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-
-
-def write_atomic(target: Path, data: bytes, durable: bool = True) -> None:
-    """Temporary file + rename; ``durable`` also fsyncs it before the rename."""
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _tmp_name(target)
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            if durable:
-                f.flush()
-                os.fsync(f.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 class Storage:
     def __init__(self, root: str | os.PathLike):
         self.root = Path(root)
 
     def ensure(self) -> None:
+        make_private(self.root)
         for sub in ("assets", "jobs", "tmp"):
-            (self.root / sub).mkdir(parents=True, exist_ok=True)
+            private_dir(self.root / sub)
 
     def writable(self) -> bool:
         """True if a file can be created and removed under the root (readiness)."""
         try:
             self.ensure()
             probe = self.root / "tmp" / f".probe.{os.getpid()}.{secrets.token_hex(4)}"
-            probe.write_bytes(b"ok")
+            with open_private(probe) as f:
+                f.write(b"ok")
             probe.unlink()
             return True
         except OSError:
@@ -92,11 +77,11 @@ class Storage:
     async def put_asset_stream(self, chunks: AsyncIterator[bytes], max_bytes: int) -> tuple[str, int, bool]:
         """Store a streamed upload under its sha256: (sha256, size, created). Raises TooLarge past max_bytes."""
         self.ensure()
-        tmp = _tmp_name(self.root / "tmp" / "upload")
+        tmp = tmp_name(self.root / "tmp" / "upload")
         h = hashlib.sha256()
         size = 0
         try:
-            with open(tmp, "wb") as f:
+            with open_private(tmp) as f:
                 async for chunk in chunks:
                     size += len(chunk)
                     if size > max_bytes:
@@ -110,7 +95,7 @@ class Storage:
             if target.is_file():
                 tmp.unlink()
                 return sha, size, False
-            target.parent.mkdir(parents=True, exist_ok=True)
+            private_dir(target.parent)
             os.replace(tmp, target)
             return sha, size, True
         except BaseException:

@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import os
-import secrets
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 import httpx
+
+from service.atomicfile import make_private, write_atomic
 
 log = logging.getLogger("clfarm.worker.api")
 
@@ -85,10 +85,8 @@ class ApiClient:
             pass
         data = self._call("GET", f"/v1/assets/{sha256}", keep_trying).content
         if hashlib.sha256(data).hexdigest() == sha256:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(f".{sha256}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-            tmp.write_bytes(data)
-            os.replace(tmp, path)
+            make_private(self.asset_cache)
+            write_atomic(path, data, durable=False)  # a torn cache file fails its hash and is fetched again
         return data
 
     def photon_pass(self, job_id: str, pass_index: int, keep_trying: Callable[[], bool]) -> bytes:

@@ -4,6 +4,11 @@ A scene given on the command line names meshes by path (``file``, relative to
 the scene file's folder); a scene submitted to the farm names them by sha256
 (``asset``), and a worker fetches those from the API (and caches them on
 disk). `AssetSource` is what the renderer asks, whichever it is.
+
+With ``confine`` (what ``clfarm render --in-process`` uses unless
+``--allow-outside-files``), a named file must resolve (``..``, absolute paths,
+symlinks) inside ``base_dir``: the CLI checks every field before rendering, and
+this refuses a file swapped for a symlink in between.
 """
 
 from __future__ import annotations
@@ -21,9 +26,10 @@ class AssetSource:
     """Resolves the files a scene names (meshes, textures, volume grids) by path, relative to
     ``base_dir``, and assets by sha256 (``fetch``)."""
 
-    def __init__(self, base_dir: str | Path | None = None, fetch: Callable[[str], bytes] | None = None):
+    def __init__(self, base_dir: str | Path | None = None, fetch: Callable[[str], bytes] | None = None, confine: bool = False):
         self.base_dir = Path(base_dir) if base_dir is not None else None
         self._fetch = fetch
+        self.confine = confine
 
     def file_bytes(self, name: str) -> bytes:
         path = Path(name)
@@ -31,6 +37,10 @@ class AssetSource:
             if self.base_dir is None:
                 raise AssetError(f"relative path {name!r} but no scene folder to resolve it against")
             path = self.base_dir / path
+        if self.confine:
+            folder = (self.base_dir or Path("/nonexistent")).resolve()
+            if not path.resolve().is_relative_to(folder):
+                raise AssetError(f"{name} is outside the scene's folder {folder}")
         try:
             return path.read_bytes()
         except OSError as e:

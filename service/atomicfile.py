@@ -1,0 +1,105 @@
+"""Writing a file atomically and privately: the one way the farm writes the files it keeps.
+
+`write_atomic` (bytes) and `atomic_path` (for writers that want a path, such as
+OpenImageIO's) write to a temporary file in the target's folder and rename it
+over the target, so a reader (or a crash) never sees half a file and a file
+written twice (at-least-once delivery) is replaced whole. The file is 0600 and
+every folder they create is 0700 (`private_dir`), whatever the umask: the
+storage directory, the private Redis's folder, the logs and a worker's asset
+cache hold scenes, images and the queue, which are only the farm's to read.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import secrets
+from collections.abc import Iterator
+from pathlib import Path
+
+FILE_MODE = 0o600
+DIR_MODE = 0o700
+
+
+def private_dir(path: str | os.PathLike) -> Path:
+    """Create ``path`` and any missing parents as 0700 folders (``Path.mkdir(mode=...)`` would apply
+    the mode to the last one only, and through the umask). Folders that exist are left as they are:
+    a user's own folder is theirs; the farm's own roots are made 0700 by `make_private`."""
+    path = Path(path)
+    missing = []
+    p = path
+    while not p.exists() and p != p.parent:
+        missing.append(p)
+        p = p.parent
+    for folder in reversed(missing):
+        with contextlib.suppress(FileExistsError):  # another process made it meanwhile
+            folder.mkdir(mode=DIR_MODE)
+        os.chmod(folder, DIR_MODE)
+    return path
+
+
+def make_private(root: str | os.PathLike) -> Path:
+    """The farm's own folder (storage, logs, Redis, asset cache): created or made 0700."""
+    root = private_dir(root)
+    if (root.stat().st_mode & 0o777) != DIR_MODE:
+        os.chmod(root, DIR_MODE)
+    return root
+
+
+def open_private(path: str | os.PathLike, append: bool = False):
+    """Open ``path`` for binary writing as a 0600 file (an existing one is made 0600)."""
+    flags = os.O_WRONLY | os.O_CREAT | (os.O_APPEND if append else os.O_TRUNC)
+    fd = os.open(path, flags, FILE_MODE)
+    os.fchmod(fd, FILE_MODE)
+    return os.fdopen(fd, "ab" if append else "wb")
+
+
+def _tmp_name(target: Path, suffix: str = "") -> Path:
+    return target.with_name(f".{target.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp{suffix}")
+
+
+@contextlib.contextmanager
+def atomic_path(target: str | os.PathLike, suffix: str = "", durable: bool = False) -> Iterator[Path]:
+    """A temporary path beside ``target`` to write; renamed over ``target`` (0600) when the block succeeds.
+
+    ``suffix`` ends the temporary name (writers that choose the format by extension need it);
+    ``durable`` fsyncs the file before the rename.
+    """
+    target = Path(target)
+    private_dir(target.parent)
+    tmp = _tmp_name(target, suffix)
+    try:
+        yield tmp
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fchmod(fd, FILE_MODE)
+            if durable:
+                os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, target)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_atomic(target: str | os.PathLike, data: bytes, durable: bool = True) -> None:
+    """Write ``data`` to ``target`` atomically (temporary file + rename), 0600; ``durable`` fsyncs before the rename."""
+    target = Path(target)
+    private_dir(target.parent)
+    tmp = _tmp_name(target)
+    try:
+        with open_private(tmp) as f:
+            f.write(data)
+            if durable:
+                f.flush()
+                os.fsync(f.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def tmp_name(target: str | os.PathLike) -> Path:
+    """A fresh temporary name beside ``target`` (for writers that stream into it, then rename)."""
+    return _tmp_name(Path(target))
