@@ -181,3 +181,28 @@ def test_up_runs_the_farm_and_ctrl_c_stops_all_of_it(tmp_path, scene_file):
     from service.redis_server import PrivateRedis
 
     assert not PrivateRedis(tmp_path / "data").answering(), "the private Redis stopped too"
+
+
+def test_help_shows_every_options_environment_variable_and_default():
+    """Issue 10 §4: rich markup used to swallow the hand-written ``[env CLFARM_URL]`` and ``[default 8000]``."""
+    from service.settings import Settings
+
+    top = " ".join(clfarm("--help").stdout.split())
+    for var in ("CLFARM_URL", "CLFARM_REDIS_URL", "CLFARM_TOKEN", "CLFARM_DATA"):
+        assert var in top, top
+    assert str(Settings().data) in top, "the storage directory's default"
+    assert "--version" in top
+    serve = " ".join(clfarm("serve", "--help").stdout.split())
+    assert "CLFARM_HOST" in serve and "CLFARM_PORT" in serve and "127.0.0.1" in serve and "8000" in serve, serve
+    assert "--fd" not in serve, "the socket hand-over is internal"
+    up = " ".join(clfarm("up", "--help").stdout.split())
+    assert "CLFARM_WORKERS" in up and "CLFARM_PORT" in up and "default: (1)" in up.replace("[", "").replace("]", ""), up
+    for command in ("submit", "render"):
+        assert "--allow-outside-files" in clfarm(command, "--help").stdout
+
+
+def test_version_prints_the_package_version():
+    from service import __version__
+
+    r = clfarm("--version")
+    assert r.returncode == 0 and r.stdout.strip() == f"clfarm {__version__}"
