@@ -16,7 +16,8 @@ ENV PYTHONUNBUFFERED=1 \
 COPY --from=build /wheels /wheels
 RUN pip install --no-cache-dir /wheels/*.whl && rm -rf /wheels \
     && useradd --create-home --uid 1000 clfarm \
-    && mkdir -p /var/lib/clfarm /var/cache/clfarm && chown clfarm /var/lib/clfarm /var/cache/clfarm
+    && mkdir -p /var/lib/clfarm /var/cache/clfarm && chown clfarm /var/lib/clfarm /var/cache/clfarm \
+    && chmod 0700 /var/lib/clfarm /var/cache/clfarm
 USER clfarm
 EXPOSE 8000
 CMD ["clfarm", "serve", "--host", "0.0.0.0", "--port", "8000"]

@@ -1,16 +1,27 @@
-# clfarm on one Docker host: Redis (AOF on), the API, and workers.
+# clfarm on one Docker host: Redis (AOF on, a password), the API, and workers.
+#   export CLFARM_REDIS_PASSWORD=$(openssl rand -hex 32)    (or put it in an .env file; compose refuses to start without it)
 #   docker compose up --build          then: CLFARM_URL=http://localhost:8000 clfarm submit scene.json --wait
 #   docker compose up --scale worker=8 more workers (on other machines: run `clfarm worker` with
-#                                      CLFARM_REDIS_URL and CLFARM_URL pointing here)
+#                                      CLFARM_REDIS_URL, CLFARM_REDIS_PASSWORD and CLFARM_URL pointing here)
+# Whoever reaches Redis with its password controls the farm: docs/security.md.
 # tests/test_compose.py runs every service's command below on loopback, so these commands are real.
 services:
   redis:
     image: redis:7-alpine
-    command: ["redis-server", "--appendonly", "yes", "--appendfsync", "everysec", "--save", "", "--dir", "/data"]
+    # The password reaches redis-server as config on its stdin (`-`), never on a command line that `ps` shows.
+    command:
+      - sh
+      - -c
+      - |
+        exec redis-server - --appendonly yes --appendfsync everysec --save "" --dir /data <<EOF
+        requirepass $$CLFARM_REDIS_PASSWORD
+        EOF
+    environment:
+      CLFARM_REDIS_PASSWORD: ${CLFARM_REDIS_PASSWORD:?set CLFARM_REDIS_PASSWORD, e.g. openssl rand -hex 32 (docs/security.md)}
     volumes:
       - redis-data:/data
     healthcheck:
-      test: ["CMD", "redis-cli", "ping"]
+      test: ["CMD-SHELL", "REDISCLI_AUTH=\"$$CLFARM_REDIS_PASSWORD\" redis-cli ping | grep -q PONG"]
       interval: 5s
       timeout: 3s
       retries: 20
@@ -22,6 +33,7 @@ services:
     command: ["clfarm", "serve", "--host", "0.0.0.0", "--port", "8000"]
     environment:
       CLFARM_REDIS_URL: redis://redis:6379/0
+      CLFARM_REDIS_PASSWORD: ${CLFARM_REDIS_PASSWORD:?set CLFARM_REDIS_PASSWORD}
       CLFARM_DATA: /var/lib/clfarm
       CLFARM_LEASE_SECONDS: "30"
       # Set both in the environment (or an .env file) to require tokens: clients use
@@ -47,6 +59,7 @@ services:
     command: ["clfarm", "worker"]
     environment:
       CLFARM_REDIS_URL: redis://redis:6379/0
+      CLFARM_REDIS_PASSWORD: ${CLFARM_REDIS_PASSWORD:?set CLFARM_REDIS_PASSWORD}
       CLFARM_URL: http://api:8000
       CLFARM_LEASE_SECONDS: "30"
       CLFARM_WORKER_TOKEN: ${CLFARM_WORKER_TOKEN:-}
