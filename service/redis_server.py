@@ -6,7 +6,8 @@ dependency, so a fresh ``pip install`` has one). It listens on a unix socket
 in the data directory only (``port 0``: no TCP, socket 0700), with AOF on
 (``appendonly yes``) so a restart loses nothing, and no RDB snapshots.
 
-It has a password (``requirepass``), a new random one each start, so that
+It has a password (``requirepass``), a random one for each farm (kept across
+a restart of its Redis, so the farm's processes reconnect), so that
 reaching the socket is not enough to control the farm (docs/security.md). The
 password is in ``<data>/redis/redis.conf`` (0600, in a 0700 folder), the file
 the server is started with, so it never shows on a command line (``ps``); the
@@ -219,7 +220,8 @@ class PrivateRedis:
         self._lock()
         try:
             self._take_over_leftover(timeout)
-            self.password = secrets.token_hex(24)
+            if self.password is None:  # one per farm: a restart keeps it, so the farm's clients reconnect
+                self.password = secrets.token_hex(24)
             self._write_config()
             self.socket.unlink(missing_ok=True)
             with open_private(self.dir / "redis.log", append=True):
