@@ -785,11 +785,11 @@ paths:
         in: query
         required: true
         schema:
-          type: integer
-          minimum: 1
-          description: the fence token the claim returned
+          type: string
+          pattern: ^[0-9a-f]{1,16}$
+          description: the fence token the claim returned (16 hex digits)
           title: Fence
-        description: the fence token the claim returned
+        description: the fence token the claim returned (16 hex digits)
       - name: worker
         in: query
         required: true
@@ -904,11 +904,11 @@ paths:
         in: query
         required: true
         schema:
-          type: integer
-          minimum: 1
-          description: the fence token the claim returned
+          type: string
+          pattern: ^[0-9a-f]{1,16}$
+          description: the fence token the claim returned (16 hex digits)
           title: Fence
-        description: the fence token the claim returned
+        description: the fence token the claim returned (16 hex digits)
       - name: worker
         in: query
         required: true

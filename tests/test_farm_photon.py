@@ -31,6 +31,7 @@ from farm_fixtures import (  # noqa: F401
     shared_farm,
     tiny_scene,
 )
+from live_workers import heartbeating
 
 from service.protocol.photons import PHOTON_DTYPE, photons_from_bytes, photons_to_bytes
 from service.protocol.queue import Queue, Stage, Task, connect
@@ -102,9 +103,10 @@ def test_photon_tasks_take_leases_fences_retries_and_failures_like_tiles(queue):
     photon_job(queue, "phot01", photon_tasks=2, tiles=1)
     old = queue.claim("w-old")[0]
     assert old.kind == "photon" and old.name == "photon task 0"
-    time.sleep(0.4)  # w-old goes silent: its photon task is taken over
-    new = queue.claim("w-new")[0]
-    assert (new.kind, new.tile, new.fence, new.attempt) == ("photon", 0, old.fence + 1, 2)
+    with heartbeating(queue, "w-new"):
+        time.sleep(0.4)  # w-old goes silent (w-new lives on): its photon task is taken over
+        new = queue.claim("w-new")[0]
+    assert (new.kind, new.tile, new.attempt) == ("photon", 0, 2) and new.fence != old.fence
     assert queue.renew("w-old", old) == "lost"
     assert queue.complete("phot01", 0, old.fence, "w-old", 1.0, kind="photon")[0] == "stale"
     assert queue.fail("w-old", old, "late", []) == "stale"
@@ -302,7 +304,7 @@ def test_photon_uploads_are_fenced_validated_and_served_once_per_pass(farm_facto
     bad["power"][3] = np.nan
     code, detail = status(put(0, photons_to_bytes(bad)))
     assert code == 422 and "finite" in detail
-    code, detail = status(put(0, photons_to_bytes(photons(10, 1)), fence=t0.fence + 7))
+    code, detail = status(put(0, photons_to_bytes(photons(10, 1)), fence=f"{int(t0.fence, 16) ^ 7:016x}"))
     assert code == 409 and "stale" in detail
     assert http.put(f"/v1/jobs/{jid}/photons/0/2.npy", params={"fence": 1, "worker": "w"}, content=b"x").status_code == 404
     # Chunk 1 lands first; the pass's map is still in chunk order.

@@ -7,6 +7,7 @@ import time
 
 import pytest
 from farm_fixtures import redis_server  # noqa: F401
+from live_workers import heartbeating
 
 from service.protocol.queue import Queue, connect
 
@@ -45,10 +46,11 @@ def test_a_silent_workers_task_is_taken_over_and_its_late_result_fenced(queue):
     old, _ = queue.claim("w-old")
     assert queue.renew("w-old", old) == "ok"
     assert queue.claim("w-new")[0] is None, "a renewed lease must not be taken over"
-    time.sleep(0.4)  # w-old stops renewing: the lease (0.3 s) lapses
-    new, _ = queue.claim("w-new")
+    with heartbeating(queue, "w-new"):
+        time.sleep(0.4)  # w-old stops renewing (w-new lives on): the lease (0.3 s) lapses
+        new, _ = queue.claim("w-new")
     assert (new.job, new.tile, new.entry_id) == (old.job, old.tile, old.entry_id)
-    assert new.fence == old.fence + 1 and new.attempt == 2
+    assert new.fence != old.fence and len(new.fence) == 16 and new.attempt == 2
     assert queue.renew("w-old", old) == "lost"
     assert queue.complete("job000", 0, old.fence, "w-old", 1.0)[0] == "stale"
     assert queue.fail("w-old", old, "late", []) == "stale"
@@ -69,7 +71,7 @@ def test_a_stale_release_by_the_worker_that_took_its_own_task_over_loses_nothing
     first, _ = queue.claim("w1")
     time.sleep(0.4)
     second, _ = queue.claim("w1")
-    assert second.entry_id == first.entry_id and second.fence == first.fence + 1
+    assert second.entry_id == first.entry_id and second.fence != first.fence
     assert queue.release("w1", first) == "stale"
     assert queue.renew("w1", second) == "ok", "the second attempt still holds its entry"
     assert queue.complete("job001", 0, second.fence, "w1", 1.0)[0] == "finalize"
@@ -85,7 +87,7 @@ def test_exactly_one_finalize_under_concurrent_completions(queue):
     def complete(t):
         # Every tile completes twice, as at-least-once delivery allows.
         for _ in range(2):
-            status = queue.complete(t.job, t.tile, t.fence, "w", 0.1)[0]
+            status = queue.complete(t.job, t.tile, t.fence, f"w{t.tile % 3}", 0.1)[0]
             with lock:
                 outcomes.append(status)
 
@@ -121,8 +123,10 @@ def test_failed_tiles_retry_then_fail_the_job_with_error_and_log(queue):
     assert job.state == "failed"
     assert "failed after 3 attempts" in job.error and "boom" in job.error
     assert any("last words" in line for line in job.log)
-    failed = [t for t in job.tiles if t.state == "failed"]
-    assert len(failed) == 1 and failed[0].attempts == 3
+    assert job.tiles[0].state == "failed" and job.tiles[0].attempts == 3
+    # Tile 1 failed too and waited for its retry when the job failed: failed, not cancelled.
+    assert [t.state for t in job.tiles if t.error] == ["failed"] * len([t for t in job.tiles if t.error])
+    assert job.counts.failed == sum(t.state == "failed" for t in job.tiles) >= 1
     assert queue.claim("w1")[0] is None, "a failed job hands out no more tiles"
 
 

@@ -96,7 +96,7 @@ class ApiClient:
         return self._call("GET", f"/v1/jobs/{job_id}/photons/{pass_index}.npy", keep_trying).content
 
     def upload_photons(
-        self, job_id: str, pass_index: int, chunk: int, fence: int, worker: str, npy: bytes, seconds: float, keep_trying: Callable[[], bool]
+        self, job_id: str, pass_index: int, chunk: int, fence: str, worker: str, npy: bytes, seconds: float, keep_trying: Callable[[], bool]
     ) -> dict:
         resp = self._call(
             "PUT",
@@ -108,7 +108,7 @@ class ApiClient:
         )
         return resp.json()
 
-    def upload_tile(self, job_id: str, tile: int, fence: int, worker: str, exr: bytes, keep_trying: Callable[[], bool]) -> dict:
+    def upload_tile(self, job_id: str, tile: int, fence: str, worker: str, exr: bytes, keep_trying: Callable[[], bool]) -> dict:
         resp = self._call(
             "PUT",
             f"/v1/jobs/{job_id}/tiles/{tile}.exr",

@@ -17,7 +17,13 @@ job's scene.
   renders (one upload in flight), so the device does not wait on HTTP.
 * Redis or the API being down never loses the tile in hand: every call backs
   off and retries, and the lease keeps being renewed where possible; if it
-  lapses meanwhile, the fence makes the late upload harmless.
+  lapses meanwhile, the fence makes the late upload harmless. A claim names
+  the tasks still in hand (uploading, waiting to upload), so a worker never
+  takes its own task over; after an outage of Redis itself the queue gives
+  every live worker a lease to renew before anything is taken over.
+* A task whose upload succeeded is no longer renewed (a renew racing the
+  upload's answer hears 'done', not 'lost'): "lost the lease ... (taken
+  over)" is logged only when another worker took the task over.
 * SIGTERM (or SIGINT) releases the current tile at the next sample pass (it
   goes straight back to the queue, not counted as an attempt) and exits; a
   second one exits at once (the lease then hands the tile on).
@@ -79,6 +85,7 @@ class _InFlight:
     task: Task
     cancelled: threading.Event = field(default_factory=threading.Event)
     lost: threading.Event = field(default_factory=threading.Event)
+    uploaded: threading.Event = field(default_factory=threading.Event)  # the API stored it: nothing left to renew
     timed_out: threading.Event = field(default_factory=threading.Event)
     started: float = field(default_factory=time.monotonic)
     grace_until: float = 0.0
@@ -170,9 +177,13 @@ class Worker:
                 time.sleep(delay)
                 delay = min(delay * 2, self.settings.backoff_max_seconds)
 
+    def _held(self) -> list[Task]:
+        """The tasks in hand besides the one rendering: their lapsed leases are renewed by a claim, not taken over."""
+        return [cur.task for cur in (self.current, self.waiting, self.uploading) if cur is not None and not cur.uploaded.is_set()]
+
     def _claim(self) -> tuple[Task | None, str | None]:
         try:
-            return self._redis(lambda: self.queue.claim(self.id))
+            return self._redis(lambda: self.queue.claim(self.id, held=self._held()))
         except GaveUp:
             return None, None
 
@@ -256,8 +267,12 @@ class Worker:
             os._exit(EXIT_TASK_TIMEOUT)
 
     def _renew(self, cur: _InFlight) -> None:
+        if cur.uploaded.is_set():
+            return  # done: its entry is acked, there is no lease left to keep
         status = self.queue.renew(self.id, cur.task, cur.progress)
-        if status == "cancelled" and not cur.cancelled.is_set():
+        if status == "done" or cur.uploaded.is_set():
+            cur.uploaded.set()  # the upload completed it while this renew was on its way
+        elif status == "cancelled" and not cur.cancelled.is_set():
             log.info("job %s is no longer active: stopping %s", cur.task.job, cur.task.name)
             cur.cancelled.set()
         elif status == "lost" and not cur.lost.is_set():
@@ -381,6 +396,7 @@ class Worker:
             # Once rendered, keep trying through an API outage even while stopping:
             # only a lost lease or a cancelled job makes the result worthless.
             outcome = send(lambda: not (cur.lost.is_set() or cur.cancelled.is_set()))
+            cur.uploaded.set()
             self.tiles_done += 1
             log.info("job %s %s: %s (%.2f s)", task.job, task.name, outcome.get("status"), seconds)
         except GaveUp:

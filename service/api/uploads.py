@@ -3,13 +3,19 @@
 Bodies are read as a stream and refused (413, naming the limit) as soon as
 they pass it, whatever the Content-Length says; an announced length past the
 limit is refused before reading. A result upload carries the fence token of
-its claim: a task already done answers "duplicate" (at-least-once delivery),
-a stale fence 409 (the task was taken over), an unknown task 404.
+its claim and the uploading worker's id: both must be the current claim's (a
+stale fence, or a worker that is not the claimant, is a 409: the task was
+taken over, or was never this worker's); a task already done by this same
+claim answers "duplicate" (at-least-once delivery); an unknown task is a 404.
+Fences are 64 random bits written as 16 hex digits (`FENCE_PATTERN`): a
+string, since JSON and JavaScript numbers hold 53 bits.
 """
 
 from __future__ import annotations
 
-from fastapi import Request
+import hmac
+
+from fastapi import Query, Request
 
 from ..jobs import TileState
 from .deps import ApiError
@@ -28,13 +34,21 @@ async def read_body(request: Request, limit: int, what: str, why: str) -> bytes:
     return bytes(body)
 
 
-def fence_is_current(farm, job_id: str, task: int, fence: int, kind: str, label: str) -> bool:
-    """True to go on storing; False if the task is done already (a duplicate delivery)."""
-    state, current = farm.queue.tile_fence(job_id, task, kind=kind)
+FENCE_PATTERN = "^[0-9a-f]{1,16}$"
+
+
+def fence_query():
+    return Query(..., pattern=FENCE_PATTERN, description="the fence token the claim returned (16 hex digits)")
+
+
+def fence_is_current(farm, job_id: str, task: int, fence: str, worker: str, kind: str, label: str) -> bool:
+    """True to go on storing; False if this claim completed the task already (a duplicate delivery)."""
+    state, current, claimant = farm.queue.tile_fence(job_id, task, kind=kind)
     if state is None:
         raise ApiError(404, f"job {job_id} has no {label}")
-    if state == TileState.done.value:
-        return False
-    if current != fence:
-        raise ApiError(409, f"fence: {fence} is stale ({label} was taken over; current fence {current})")
-    return True
+    # The current fence is never shown: it is what makes a claim unforgeable.
+    if current is None or not hmac.compare_digest(current, fence):
+        raise ApiError(409, f"fence: {fence} is not the current claim's ({label} was taken over, or never claimed with it)")
+    if claimant != worker:
+        raise ApiError(409, f"worker: {worker} is not the worker that claimed {label}")
+    return state != TileState.done.value

@@ -19,13 +19,33 @@ need its own claim bookkeeping and could not use XAUTOCLAIM per priority.)
 
 *Leases*: a worker renews its lease on a task by XCLAIM-ing its own entry
 (JUSTID), which resets the entry's idle time; any worker's next claim takes
-over (XAUTOCLAIM) an entry idle for longer than the lease.
+over (XAUTOCLAIM) an entry idle for longer than the lease. A worker never
+takes over a task it still holds (a claim names the tasks in hand: one
+uploading, one waiting for that upload): its own lapsed entry is renewed by
+the XAUTOCLAIM, not charged an attempt.
 
-*Fencing*: every claim (new or takeover) increments the tile's fence token
-``f:N``; renew, result upload, failure and release all carry the token and
-are refused once it has moved on, so a worker presumed dead can neither ack
-nor overwrite the state of the worker that took over. (Its tile EXR, written
-before the check, is identical under the counter-based RNG.)
+*Outages of the queue*: Redis's PEL idle times run on while Redis is frozen
+or down (they are delivery timestamps, and an AOF restart keeps them), so
+after an outage longer than the lease every task in hand would look
+abandoned. The scripts workers run stamp the queue's own heartbeat
+(``p:clock``); a silence of more than half a lease after which workers had
+been alive is an outage, and for one lease after it nothing is taken over,
+so that every live worker renews first and no attempt is charged for the
+queue's own absence (`Queue.clock` says how many outages it saw).
+
+*Fencing*: every claim (new or takeover) gives the tile a new fence token
+``f:N``, 64 random bits (16 hex digits) drawn by the claiming process (Redis's
+Lua has no usable RNG) and different from the previous one. Renew, result
+upload, failure and release carry the token and the worker's id, and are
+refused unless both match the current claim (``w:N`` is the claimant), so a
+worker presumed dead can neither ack nor overwrite the state of the worker
+that took over, and no worker can complete a task it did not claim. (A
+late EXR of the previous claimant, written before the atomic check, is
+identical under the counter-based RNG.)
+
+*All or nothing*: Redis does not undo a script that fails half-way, so every
+script checks its inputs (numbers finite, counts whole) before its first
+write, and the Python methods check them before calling.
 
 *Tickets*: each time a tile is enqueued (submit, retry, requeue) its ticket
 ``t:N`` increments and the entry carries it; a claim drops entries whose
@@ -73,6 +93,7 @@ Keys (prefix ``p``, default ``clfarm``)::
     p:doorbell                 STREAM rung on every enqueue; idle workers block on it
     p:workers                  ZSET worker id by last heartbeat (ms); p:worker:<id> HASH
     p:stats                    HASH tiles rendered, tile-seconds histogram
+    p:clock                    HASH the queue's heartbeat: seen (last script), grace_until, outages
 
 All times come from the Redis clock (``TIME``), in milliseconds.
 """
@@ -80,6 +101,9 @@ All times come from the Redis clock (``TIME``), in milliseconds.
 from __future__ import annotations
 
 import json
+import math
+import secrets
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -205,13 +229,19 @@ local function purge(jid)
 end
 
 -- Tasks neither done nor failed (waiting ones too) stop: the job has ended without them.
+-- One that waits in the queue for its retry after a failed attempt (it has an error) is
+-- failed; the others (never started, or cut short mid-attempt) are cancelled.
 local function abandon(jid)
   purge(jid)
   for _, kind in ipairs(KINDS) do
     local tk = tkey(jid, kind)
     for n = 0, total_of(jid, kind) - 1 do
       local s = redis.call('HGET', tk, 's:' .. n)
-      if s ~= 'done' and s ~= 'failed' then task_state(jid, kind, n, 'cancelled') end
+      if s == 'queued' and redis.call('HEXISTS', tk, 'e:' .. n) == 1 then
+        task_state(jid, kind, n, 'failed')
+      elseif s ~= 'done' and s ~= 'failed' then
+        task_state(jid, kind, n, 'cancelled')
+      end
     end
   end
 end
@@ -260,6 +290,32 @@ local function log_lines(jid, lines)
 end
 
 local function active(state) return state == 'queued' or state == 'running' end
+
+-- Inputs are checked before the first write: Redis does not roll a script back, so a
+-- script that fails half-way (HINCRBYFLOAT of a NaN, say) would leave half its writes.
+local function finite(x) return type(x) == 'number' and x == x and x > -math.huge and x < math.huge end
+local function count_arg(x) local v = tonumber(x); return finite(v) and v >= 0 and v == math.floor(v) end
+
+-- The queue's own heartbeat. Every script that workers run (claim, renew, heartbeat,
+-- complete, fail, release) and the APIs' periodic recovery stamp p:clock's `seen`; in a
+-- farm some worker heartbeats every lease/4 at most. A silence of more than half a lease
+-- after which workers had been alive is an outage of the queue itself (Redis frozen,
+-- restarted, or cut off from everyone): every lease ran on while no one could renew, so
+-- takeovers wait one lease from the end of the silence (`grace_until`), in which every
+-- live worker renews. (A farm whose only worker died and that nothing else talked to looks
+-- the same: its tile is then taken over one lease later; nothing is lost.)
+local function touch(lease_ms)
+  local ck = P .. ':clock'
+  local last = tonumber(redis.call('HGET', ck, 'seen') or '')
+  if last and NOW - last > lease_ms / 2
+      and #redis.call('ZRANGEBYSCORE', P .. ':workers', last - lease_ms, '+inf', 'LIMIT', 0, 1) > 0 then
+    redis.call('HSET', ck, 'grace_until', NOW + lease_ms, 'outage_ms', NOW - last, 'outage_at', NOW)
+    redis.call('HINCRBY', ck, 'outages', 1)
+  end
+  if not last or NOW > last then redis.call('HSET', ck, 'seen', NOW) end
+end
+
+local function in_grace() return NOW < tonumber(redis.call('HGET', P .. ':clock', 'grace_until') or '0') end
 """
 
 _SUBMIT = r"""
@@ -301,8 +357,14 @@ return {'created', jid}
 """
 
 _CLAIM = r"""
--- ARGV: P, worker, lease_ms, max_attempts, scan
-local worker, lease_ms, max_attempts, scan = ARGV[2], ARGV[3], tonumber(ARGV[4]), tonumber(ARGV[5])
+-- ARGV: P, worker, lease_ms, max_attempts, scan, fence, other fence, held ("stream entry,stream entry,...")
+local worker, lease_ms, max_attempts, scan = ARGV[2], tonumber(ARGV[3]), tonumber(ARGV[4]), tonumber(ARGV[5])
+local fence_a, fence_b = ARGV[6], ARGV[7]
+if not (count_arg(lease_ms) and count_arg(max_attempts) and count_arg(scan)) then return redis.error_reply('claim: bad numbers') end
+if fence_a == fence_b or fence_a == '' or fence_b == '' then return redis.error_reply('claim: two distinct fences are needed') end
+local held = {}
+for item in string.gmatch(ARGV[8] or '', '[^,]+') do held[item] = true end
+touch(lease_ms)
 local blocked = {}
 
 local function adopt(sk, e, takeover)
@@ -310,9 +372,18 @@ local function adopt(sk, e, takeover)
   local f = {}
   for i = 1, #arr, 2 do f[arr[i]] = arr[i + 1] end
   local jid, kind, n, ticket = f['job'], f['kind'] or 'tile', f['tile'], f['ticket']
+  if not (jid and n and ticket) then  -- not an entry of ours
+    drop_entry(sk, id)
+    return nil
+  end
   local jk, tk = jkey(jid), tkey(jid, kind)
   local state = redis.call('HGET', jk, 'state')
   local ts = redis.call('HGET', tk, 's:' .. n)
+  local prev = redis.call('HGET', tk, 'w:' .. n)
+  -- This worker's own entry (a task it still holds: uploading, or rendered and waiting),
+  -- whose lease lapsed while it was busy: XAUTOCLAIM has just reset its idle time, which
+  -- is a renew. Not a takeover, not an attempt; the claim goes on to other work.
+  if takeover and prev == worker and held[sk .. ' ' .. id] then return nil end
   if not active(state) or redis.call('HGET', tk, 't:' .. n) ~= ticket or ts == 'done' or ts == 'failed' then
     drop_entry(sk, id)
     return nil
@@ -321,7 +392,6 @@ local function adopt(sk, e, takeover)
     table.insert(blocked, {sk, id, arr, jid, n, kind})
     return nil
   end
-  local prev = redis.call('HGET', tk, 'w:' .. n)
   local attempts = redis.call('HINCRBY', tk, 'a:' .. n, 1)
   if takeover then
     emit(jid, 'takeover', ev(kind, n, {worker = worker, previous = prev or cjson.null, attempt = attempts}))
@@ -333,19 +403,24 @@ local function adopt(sk, e, takeover)
       return nil
     end
   end
-  local fence = redis.call('HINCRBY', tk, 'f:' .. n, 1)
+  -- The fence is random (the caller's), so no one can guess another worker's; of the
+  -- two offered, the one that differs from the last claim's.
+  local fence = fence_a
+  if redis.call('HGET', tk, 'f:' .. n) == fence then fence = fence_b end
   task_state(jid, kind, n, 'rendering')
-  redis.call('HSET', tk, 'w:' .. n, worker, 'ts:' .. n, NOW, 'x:' .. n, id, 'xs:' .. n, sk)
+  redis.call('HSET', tk, 'f:' .. n, fence, 'w:' .. n, worker, 'ts:' .. n, NOW, 'x:' .. n, id, 'xs:' .. n, sk)
   redis.call('HDEL', tk, 'p:' .. n)
   if state == 'queued' then set_state(jid, 'running') end
   emit(jid, kind, ev(kind, n, {state = 'rendering', worker = worker, attempt = attempts}))
-  return {sk, id, jid, n, tostring(fence), tostring(attempts), ticket, kind}
+  return {sk, id, jid, n, fence, tostring(attempts), ticket, kind}
 end
 
 local result = nil
+-- In the grace after an outage of the queue, nothing is taken over (see touch).
+local takeovers = in_grace() and 0 or scan
 for _, b in ipairs(redis.call('ZREVRANGE', P .. ':bands', 0, -1)) do
   local sk = band_key(b)
-  for i = 1, scan do
+  for i = 1, takeovers do
     local ac = redis.call('XAUTOCLAIM', sk, 'workers', worker, lease_ms, '0-0', 'COUNT', 1)
     if #ac[2] == 0 or not ac[2][1] then break end
     result = adopt(sk, ac[2][1], true)
@@ -372,10 +447,17 @@ return {'', last[1] and last[1][1] or '0-0'}
 """
 
 _RENEW = r"""
--- ARGV: P, worker, jid, n, fence, sk, id, progress, kind
+-- ARGV: P, worker, jid, n, fence, sk, id, progress, kind, lease_ms
 local worker, jid, n, fence, sk, id, progress = ARGV[2], ARGV[3], ARGV[4], ARGV[5], ARGV[6], ARGV[7], ARGV[8]
+local lease_ms = tonumber(ARGV[10])
+if not count_arg(lease_ms) then return redis.error_reply('renew: bad lease') end
+touch(lease_ms)
 local tk = tkey(jid, ARGV[9])
-if redis.call('HGET', tk, 'f:' .. n) ~= fence or not owns(sk, id, worker) then return 'lost' end
+local f, s, w = unpack(redis.call('HMGET', tk, 'f:' .. n, 's:' .. n, 'w:' .. n))
+if f ~= fence or w ~= worker then return 'lost' end
+-- This claim's own upload completed it (its entry is gone): nothing to renew, nothing lost.
+if s == 'done' then return 'done' end
+if not owns(sk, id, worker) then return 'lost' end
 redis.call('XCLAIM', sk, 'workers', worker, 0, id, 'JUSTID')
 if progress ~= '' then redis.call('HSET', tk, 'p:' .. n, progress) end
 if not active(redis.call('HGET', jkey(jid), 'state')) then return 'cancelled' end
@@ -385,13 +467,23 @@ return 'ok'
 _COMPLETE = r"""
 -- ARGV: P, jid, n, fence, worker, seconds, finalize_ttl_ms, kind, bucket bounds...
 local jid, n, fence, worker, seconds, ttl, kind = ARGV[2], ARGV[3], ARGV[4], ARGV[5], tonumber(ARGV[6]), ARGV[7], ARGV[8]
+-- Every number first: a NaN would otherwise fail HINCRBYFLOAT after the task was marked done.
+if not finite(seconds) or seconds < 0 then return {'invalid', 'seconds: must be a finite number >= 0'} end
+if not count_arg(ttl) then return {'invalid', 'finalize_ttl_ms: must be a count'} end
+for i = 9, #ARGV do
+  if not finite(tonumber(ARGV[i])) then return {'invalid', 'bucket bounds: must be finite'} end
+end
+touch(tonumber(ttl))
 local jk, tk = jkey(jid), tkey(jid, kind)
 local state = redis.call('HGET', jk, 'state')
 if not state then return {'gone'} end
-local ts = redis.call('HGET', tk, 's:' .. n)
+local ts, f, w = unpack(redis.call('HMGET', tk, 's:' .. n, 'f:' .. n, 'w:' .. n))
+-- Only the claimant, with its claim's fence, completes a task (also a done one: a
+-- duplicate delivery comes from the worker that completed it).
+if f ~= fence or w ~= worker then return {'stale'} end
 if ts == 'done' then return {'duplicate'} end
 if not active(state) then return {'gone'} end
-if ts ~= 'rendering' or redis.call('HGET', tk, 'f:' .. n) ~= fence then return {'stale'} end
+if ts ~= 'rendering' then return {'stale'} end
 local sk, id = redis.call('HGET', tk, 'xs:' .. n), redis.call('HGET', tk, 'x:' .. n)
 if sk and id then drop_entry(sk, id) end
 task_state(jid, kind, n, 'done')
@@ -427,9 +519,12 @@ _FAIL = r"""
 local worker, jid, n, fence, sk, id, err = ARGV[2], ARGV[3], ARGV[4], ARGV[5], ARGV[6], ARGV[7], ARGV[8]
 local lines, max_attempts, bl_after, lease_ms = cjson.decode(ARGV[9]), tonumber(ARGV[10]), tonumber(ARGV[11]), tonumber(ARGV[12])
 local kind = ARGV[13]
+if not (count_arg(max_attempts) and count_arg(bl_after) and count_arg(lease_ms)) then return redis.error_reply('fail: bad numbers') end
+touch(lease_ms)
 local name = task_name(kind, n)
 local jk, tk = jkey(jid), tkey(jid, kind)
-if redis.call('HGET', tk, 'f:' .. n) ~= fence or redis.call('HGET', tk, 's:' .. n) ~= 'rendering' then
+local f, s, w = unpack(redis.call('HMGET', tk, 'f:' .. n, 's:' .. n, 'w:' .. n))
+if f ~= fence or s ~= 'rendering' or w ~= worker then
   if owns(sk, id, worker) and not active(redis.call('HGET', jk, 'state')) then drop_entry(sk, id) end
   return 'stale'
 end
@@ -461,6 +556,9 @@ if blocked then
     if redis.call('SISMEMBER', jk .. ':blocklist', w) == 0 then anyone = true end
   end
   if not anyone then
+    -- The task whose failure ends the job failed (it keeps its own error).
+    task_state(jid, kind, n, 'failed')
+    redis.call('HSET', tk, 'te:' .. n, NOW)
     fail_job(jid, 'every live worker is blocklisted for this job; last error (' .. name .. '): ' .. err)
     return 'failed'
   end
@@ -472,13 +570,17 @@ return 'requeued'
 """
 
 _RELEASE = r"""
--- ARGV: P, worker, jid, n, fence, sk, id, kind
+-- ARGV: P, worker, jid, n, fence, sk, id, kind, lease_ms
 local worker, jid, n, fence, sk, id, kind = ARGV[2], ARGV[3], ARGV[4], ARGV[5], ARGV[6], ARGV[7], ARGV[8]
+local lease_ms = tonumber(ARGV[9])
+if not count_arg(lease_ms) then return redis.error_reply('release: bad lease') end
+touch(lease_ms)
 local jk, tk = jkey(jid), tkey(jid, kind)
 if not owns(sk, id, worker) then return 'stale' end
 -- The fence first: a newer claim holds this entry now, perhaps this same worker's own
 -- takeover after its lease lapsed; dropping the entry would lose the task.
-if redis.call('HGET', tk, 'f:' .. n) ~= fence then return 'stale' end
+local f, w = unpack(redis.call('HMGET', tk, 'f:' .. n, 'w:' .. n))
+if f ~= fence or w ~= worker then return 'stale' end
 drop_entry(sk, id)
 if not active(redis.call('HGET', jk, 'state')) then return 'dropped' end
 if redis.call('HGET', tk, 's:' .. n) ~= 'rendering' then return 'stale' end
@@ -549,6 +651,8 @@ return 'ok'
 
 _RECOVER = r"""
 -- ARGV: P, ttl_ms. Jobs left in assembling whose assembler's guard lapsed.
+if not count_arg(ARGV[2]) then return redis.error_reply('recover: bad ttl') end
+touch(tonumber(ARGV[2]))
 local out = {}
 for _, jid in ipairs(redis.call('ZRANGE', P .. ':jobs:assembling', 0, -1)) do
   if redis.call('SET', jkey(jid) .. ':finalize', 'assembling', 'NX', 'PX', ARGV[2]) then table.insert(out, jid) end
@@ -559,6 +663,8 @@ return out
 _FINISH = r"""
 -- ARGV: P, jid, render_seconds
 local jid = ARGV[2]
+local rs = tonumber(ARGV[3])
+if not finite(rs) or rs < 0 then return 'invalid' end
 local jk = jkey(jid)
 if redis.call('HGET', jk, 'state') ~= 'assembling' then return 'no' end
 redis.call('HSET', jk, 'render_seconds', ARGV[3])
@@ -593,13 +699,15 @@ return 'ok'
 """
 
 _HEARTBEAT = r"""
--- ARGV: P, worker, ttl_ms, prune_ms, field, value, ...
-local worker, ttl, prune = ARGV[2], ARGV[3], tonumber(ARGV[4])
+-- ARGV: P, worker, ttl_ms, prune_ms, lease_ms, field, value, ...
+local worker, ttl, prune, lease_ms = ARGV[2], ARGV[3], tonumber(ARGV[4]), tonumber(ARGV[5])
+if not (count_arg(ttl) and count_arg(prune) and count_arg(lease_ms)) then return redis.error_reply('heartbeat: bad numbers') end
+touch(lease_ms)
 local wk = P .. ':worker:' .. worker
 redis.call('ZADD', P .. ':workers', NOW, worker)
 redis.call('HSETNX', wk, 'started_at', NOW)
 redis.call('HSET', wk, 'last_seen', NOW)
-for i = 5, #ARGV, 2 do
+for i = 6, #ARGV, 2 do
   if ARGV[i + 1] == '' then redis.call('HDEL', wk, ARGV[i]) else redis.call('HSET', wk, ARGV[i], ARGV[i + 1]) end
 end
 redis.call('PEXPIRE', wk, ttl)
@@ -623,7 +731,7 @@ class Task:
 
     job: str
     tile: int
-    fence: int
+    fence: str  # 16 hex digits, random (see new_fence)
     attempt: int
     stream: str
     entry_id: str
@@ -663,6 +771,25 @@ class QueueUnavailable(RuntimeError):
 
 def _ms_to_s(v: Any) -> float | None:
     return None if v in (None, "") else int(float(v)) / 1000.0
+
+
+FENCE_HEX_DIGITS = 16
+
+
+def new_fence() -> str:
+    """A fence token: 64 random bits as 16 lowercase hex digits (a string everywhere: JSON and JS numbers hold 53 bits)."""
+    return secrets.token_hex(FENCE_HEX_DIGITS // 2)
+
+
+def _seconds(name: str, value: Any) -> float:
+    """``value`` as a finite float >= 0, or ValueError naming ``name``."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: must be a number, not {value!r}") from None
+    if not math.isfinite(v) or v < 0:
+        raise ValueError(f"{name}: must be a finite number >= 0, not {value!r}")
+    return v
 
 
 class Queue:
@@ -844,13 +971,21 @@ class Queue:
         return self._delete(args=[self.prefix, job_id])
 
     # -- worker side ------------------------------------------------------------------------
-    def claim(self, worker: str, scan: int = 64) -> tuple[Task | None, str]:
-        """The highest-priority task (an expired one first), or (None, doorbell id to wait from)."""
-        res = self._claim(args=[self.prefix, worker, self.lease_ms, self.max_attempts, scan])
+    def claim(self, worker: str, scan: int = 64, held: Iterable[Task] = ()) -> tuple[Task | None, str]:
+        """The highest-priority task (an expired one first), or (None, doorbell id to wait from).
+
+        ``held`` are the tasks the worker still has in hand (uploading, waiting to
+        upload): if their leases lapsed, the claim renews them instead of taking them over.
+        """
+        fences = new_fence(), new_fence()
+        while fences[0] == fences[1]:
+            fences = fences[0], new_fence()
+        mine = ",".join(f"{t.stream} {t.entry_id}" for t in held)
+        res = self._claim(args=[self.prefix, worker, self.lease_ms, self.max_attempts, int(scan), *fences, mine])
         if res[0] == "":
             return None, res[1]
         sk, eid, jid, n, fence, attempts, ticket, kind = res
-        return Task(jid, int(n), int(fence), int(attempts), sk, eid, int(ticket), kind), ""
+        return Task(jid, int(n), fence, int(attempts), sk, eid, int(ticket), kind), ""
 
     def wait_for_work(self, after: str, timeout: float) -> bool:
         """Block until the doorbell rings after ``after`` (or the timeout); True if it rang."""
@@ -858,8 +993,11 @@ class Queue:
         return bool(self.r.xread({self._k("doorbell"): after or "$"}, count=1, block=ms))
 
     def renew(self, worker: str, task: Task, progress: str = "") -> str:
-        """Extend the lease: 'ok', 'cancelled' (job no longer active) or 'lost' (taken over)."""
-        return self._renew(args=[self.prefix, worker, task.job, task.tile, task.fence, task.stream, task.entry_id, progress, task.kind])
+        """Extend the lease: 'ok', 'cancelled' (job no longer active), 'done' (this claim's
+        upload completed the task: stop renewing) or 'lost' (taken over)."""
+        return self._renew(
+            args=[self.prefix, worker, task.job, task.tile, task.fence, task.stream, task.entry_id, progress, task.kind, self.lease_ms]
+        )
 
     def fail(self, worker: str, task: Task, error: str, log_lines: list[str]) -> str:
         """Report a failed tile: 'requeued', 'failed' (the job failed) or 'stale'."""
@@ -883,14 +1021,21 @@ class Queue:
 
     def release(self, worker: str, task: Task) -> str:
         """Give a task back unfinished (shutdown, cancel): 'requeued', 'dropped' or 'stale'."""
-        return self._release(args=[self.prefix, worker, task.job, task.tile, task.fence, task.stream, task.entry_id, task.kind])
+        return self._release(
+            args=[self.prefix, worker, task.job, task.tile, task.fence, task.stream, task.entry_id, task.kind, self.lease_ms]
+        )
 
     def heartbeat(self, worker: str, info: dict[str, Any]) -> None:
         flat: list[Any] = []
         for k, v in info.items():
             flat += [k, "" if v is None else v]
         ttl = self.lease_ms * 10
-        self._heartbeat(args=[self.prefix, worker, ttl, ttl, *flat])
+        self._heartbeat(args=[self.prefix, worker, ttl, ttl, self.lease_ms, *flat])
+
+    def clock(self) -> dict[str, int]:
+        """The queue's own heartbeat: seen (ms, last worker-facing script), grace_until (ms), outages seen."""
+        h = self.r.hgetall(self._k("clock"))
+        return {k: int(h.get(k, 0)) for k in ("seen", "grace_until", "outages")}
 
     def deregister(self, worker: str) -> None:
         p = self.r.pipeline()
@@ -928,21 +1073,24 @@ class Queue:
         return out
 
     # -- API side: results and assembly -----------------------------------------------------
-    def tile_fence(self, job_id: str, tile: int, kind: str = "tile") -> tuple[str | None, int | None]:
-        """(task state, current fence) — a cheap check before storing an upload."""
-        s, f = self.r.hmget(self._k("job", job_id, f"{kind}s"), [f"s:{tile}", f"f:{tile}"])
-        return s, int(f) if f else None
+    def tile_fence(self, job_id: str, tile: int, kind: str = "tile") -> tuple[str | None, str | None, str | None]:
+        """(task state, current fence, claimant worker) — a cheap check before storing an upload."""
+        s, f, w = self.r.hmget(self._k("job", job_id, f"{kind}s"), [f"s:{tile}", f"f:{tile}", f"w:{tile}"])
+        return s, f or None, w or None
 
-    def complete(self, job_id: str, tile: int, fence: int, worker: str, seconds: float, kind: str = "tile") -> tuple[str, int, int]:
+    def complete(self, job_id: str, tile: int, fence: str, worker: str, seconds: float, kind: str = "tile") -> tuple[str, int, int]:
         """Mark a stored task done and XACK it: ('ok' | 'finalize' | 'duplicate' | 'stale' | 'gone', done, total).
 
         done and total count the tasks of ``kind``. 'finalize' is returned to exactly
         one caller per job: it must assemble the frame. Completing the last task of a
-        kind that others wait on enqueues those (in the same script).
+        kind that others wait on enqueues those (in the same script). Only the claimant
+        (``worker``) with its claim's ``fence`` completes; anyone else gets 'stale'.
+        ``seconds`` must be finite and >= 0 (ValueError, before anything changes).
         """
-        res = self._complete(
-            args=[self.prefix, job_id, tile, fence, worker, repr(float(seconds)), self.lease_ms, kind, *TILE_SECONDS_BUCKETS]
-        )
+        secs = _seconds("seconds", seconds)
+        res = self._complete(args=[self.prefix, job_id, tile, fence, worker, repr(secs), self.lease_ms, kind, *TILE_SECONDS_BUCKETS])
+        if res[0] == "invalid":
+            raise ValueError(res[1])
         return res[0], int(res[1]) if len(res) > 1 else 0, int(res[2]) if len(res) > 2 else 0
 
     def task_states(self, job_id: str, kind: str, indices: list[int]) -> list[str | None]:
@@ -959,7 +1107,7 @@ class Queue:
         self.r.pexpire(self._k("job", job_id, "finalize"), self.lease_ms)
 
     def finish_assembly(self, job_id: str, render_seconds: float) -> bool:
-        return self._finish(args=[self.prefix, job_id, repr(float(render_seconds))]) == "ok"
+        return self._finish(args=[self.prefix, job_id, repr(_seconds("render_seconds", render_seconds))]) == "ok"
 
     def reopen_tiles(self, job_id: str, tiles: list[int]) -> bool:
         """Send tiles whose stored results are missing back to the queue (the job returns to running)."""

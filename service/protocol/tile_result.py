@@ -11,12 +11,19 @@ On the wire and on disk a tile result is a float32 EXR whose data window is
 the region: channels R G B A (Σ f·L, Σ f·α), W (Σ f), Z, N.X N.Y N.Z, albedo.R/G/B
 (AOV sums) and count, plus ``clfarm:*`` attributes naming the tile.
 Channels are read back by name (EXR stores them sorted).
+
+A tile read back is checked (`TileResult.check`): every pixel of every channel
+finite, sample counts and ``clfarm:seconds`` finite and >= 0, so that a NaN
+from a broken or hostile worker never reaches the assembled frame or the
+queue's statistics.
 """
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -115,19 +122,49 @@ class TileResult:
             ch = {c: names.index(c) for c in CHANNELS}
             oy, ox = ty0 - region.y0, tx0 - region.x0
             inner = px[oy : oy + tile.height, ox : ox + tile.width]
-            return cls(
+            for c in CHANNELS:
+                bad = np.argwhere(~np.isfinite(px[..., ch[c]]))
+                if len(bad):
+                    y, x = (int(v) for v in bad[0])
+                    raise ValueError(f"channel {c}: non-finite value at pixel ({region.x0 + x}, {region.y0 + y}) ({len(bad)} such pixels)")
+            result = cls(
                 tile=tile,
                 region=region,
                 sum_wl=np.ascontiguousarray(px[..., [ch[c] for c in COLOR]]),
                 sum_w=np.ascontiguousarray(px[..., ch["W"]]),
                 aov_sum=np.ascontiguousarray(inner[..., [ch[c] for c in AOV_CHANNELS]]),
                 aov_count=np.ascontiguousarray(inner[..., ch["count"]]),
-                samples=int(spec.getattribute("clfarm:samples") or 0),
-                seconds=float(spec.getattribute("clfarm:seconds") or 0.0),
+                samples=_attribute(spec, "clfarm:samples", int),
+                seconds=_attribute(spec, "clfarm:seconds", float),
             )
+            result.check()
+            return result
         finally:
             inp.close()
+
+    def check(self) -> None:
+        """ValueError naming the field unless every value is finite and the counts and seconds are >= 0."""
+        if not math.isfinite(self.seconds) or self.seconds < 0:
+            raise ValueError(f"clfarm:seconds: must be a finite number >= 0, not {self.seconds!r}")
+        if self.samples < 0:
+            raise ValueError(f"clfarm:samples: must be >= 0, not {self.samples}")
+        for name, arr in (("Σ f·L (R G B A)", self.sum_wl), ("W", self.sum_w), ("AOVs", self.aov_sum), ("count", self.aov_count)):
+            if not np.isfinite(arr).all():
+                raise ValueError(f"{name}: non-finite values (NaN or infinity)")
+        if (self.aov_count < 0).any():
+            raise ValueError("count: sample counts must be >= 0")
 
     @classmethod
     def from_exr_bytes(cls, data: bytes) -> TileResult:
         return bytes_to_file(data, cls.read_exr, ".exr")
+
+
+def _attribute(spec, name: str, kind: type) -> Any:
+    """A numeric ``clfarm:*`` attribute (0 when absent), or ValueError naming it."""
+    raw = spec.getattribute(name)
+    if raw is None or raw == "":
+        return kind(0)
+    try:
+        return kind(raw)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"{name}: must be a number, not {raw!r}") from None

@@ -30,7 +30,7 @@ from starlette.concurrency import run_in_threadpool
 from ...jobs import TileState
 from ...protocol.photons import PhotonUploadError, check_photon_upload, concat_photon_lists, max_upload_bytes
 from ..deps import ApiError, Farm, error_responses, get_farm, require_reader, require_worker
-from ..uploads import fence_is_current, read_body
+from ..uploads import fence_is_current, fence_query, read_body
 from .jobs import JobPath, _job_or_404
 from .results import UploadOutcome
 
@@ -72,7 +72,7 @@ async def put_photons(
     job_id: str = JobPath,
     pass_index: int = PassPath,
     chunk: int = ChunkPath,
-    fence: int = Query(..., ge=1, description="the fence token the claim returned"),
+    fence: str = fence_query(),
     worker: str = Query(..., min_length=1, max_length=200, description="the uploading worker's id"),
     seconds: float = Query(default=0.0, ge=0.0, le=1e7, description="trace time on the worker"),
     farm: Farm = Depends(get_farm),
@@ -86,10 +86,10 @@ async def put_photons(
 
 
 def _store(
-    farm: Farm, integ, job_id: str, pass_index: int, chunk: int, fence: int, worker: str, seconds: float, data: bytes
+    farm: Farm, integ, job_id: str, pass_index: int, chunk: int, fence: str, worker: str, seconds: float, data: bytes
 ) -> UploadOutcome:
     task = pass_index * integ.photon_tasks + chunk
-    if not fence_is_current(farm, job_id, task, fence, "photon", f"photon task {task}"):
+    if not fence_is_current(farm, job_id, task, fence, worker, "photon", f"photon task {task}"):
         return UploadOutcome(status="duplicate", done=0, total=0)
     try:
         check_photon_upload(data, integ.chunks()[chunk][1], integ.max_depth)

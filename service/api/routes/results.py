@@ -18,7 +18,7 @@ from ...jobs import JobState
 from ...protocol.tile_result import TileResult
 from ...scene.tiles import splat_region
 from ..deps import ApiError, Farm, error_responses, get_farm, require_client, require_worker
-from ..uploads import fence_is_current, read_body
+from ..uploads import fence_is_current, fence_query, read_body
 from .jobs import JobPath, _job_or_404
 
 router = APIRouter(prefix="/v1/jobs", tags=["results"])
@@ -90,7 +90,7 @@ async def put_tile(
     request: Request,
     job_id: str = JobPath,
     tile: int = TilePath,
-    fence: int = Query(..., ge=1, description="the fence token the claim returned"),
+    fence: str = fence_query(),
     worker: str = Query(..., min_length=1, max_length=200, description="the uploading worker's id"),
     farm: Farm = Depends(get_farm),
 ) -> UploadOutcome:
@@ -100,8 +100,8 @@ async def put_tile(
     return await run_in_threadpool(_store_tile, farm, job_id, tile, fence, worker, body)
 
 
-def _store_tile(farm: Farm, job_id: str, tile: int, fence: int, worker: str, data: bytes) -> UploadOutcome:
-    if not fence_is_current(farm, job_id, tile, fence, "tile", f"tile {tile}"):
+def _store_tile(farm: Farm, job_id: str, tile: int, fence: str, worker: str, data: bytes) -> UploadOutcome:
+    if not fence_is_current(farm, job_id, tile, fence, worker, "tile", f"tile {tile}"):
         return UploadOutcome(status="duplicate", done=0, total=0)
     scene, grid = farm.assembler.scene(job_id), farm.assembler.tiles(job_id)
     if scene is None or grid is None:
