@@ -128,7 +128,9 @@ def test_cancel_reaches_a_rendering_worker_within_a_second_and_frees_it(farm_fac
 
 def test_sigterm_releases_the_current_tile_and_exits(farm_factory, slow_reference, tmp_path):
     scene, reference = slow_reference
-    farm = farm_factory(workers=1, lease=30.0)  # a long lease: only the release can hand the tile on quickly
+    farm = farm_factory(workers=0, lease=30.0)  # a long lease: only the release can hand the tile on quickly
+    # Its render cannot finish before the signal: one pass done, then it waits to be stopped.
+    farm.add_worker(module="faulty_worker", FAULTY_TILES="", FAULTY_BLOCK_TILES="all", **FAULTY_ENV)
     first = farm.wait_workers(1)[0]["id"]
     jid = farm.client.submit(scene)["id"]
     tile = wait_rendering(farm, jid, worker=first)
@@ -154,7 +156,10 @@ def test_failing_tiles_fail_the_job_with_error_and_log_then_retry_completes(farm
     assert job["state"] == "failed"
     assert "injected fault" in job["error"]
     assert any("about to fail tile" in line for line in job["log"]), job["log"]
-    assert any(t["state"] == "failed" or t["error"] for t in job["tiles"])
+    # Failed is failed: every tile that failed an attempt is failed, and the counter says so.
+    failed = [t for t in job["tiles"] if t["error"]]
+    assert failed and all(t["state"] == "failed" for t in failed), job["tiles"]
+    assert job["counts"]["failed"] == len(failed) >= 1
     # A healthy worker joins; retry renders the unfinished tiles.
     farm.replace_first_worker()
     assert farm.client.retry(jid)["state"] == "queued"
@@ -176,3 +181,21 @@ def test_a_worker_failing_three_tiles_is_blocklisted_and_the_job_still_completes
     assert job["blocklist"] == ["faulty"]
     assert all(t["worker"] == "healthy" for t in job["tiles"])
     assert sum(t["attempts"] for t in job["tiles"]) == 16 + 3, "three failed starts, then one good one per tile"
+
+
+def test_a_clean_job_logs_no_lost_lease(farm_factory):
+    # Each upload's answer reaches the worker a lease after the API stored the tile, so
+    # the lease thread renews every finished task at least once before the worker hears
+    # that its upload succeeded: those renews must not read as takeovers.
+    farm = farm_factory(workers=0, lease=1.0)
+    farm.add_worker(module="faulty_worker", FAULTY_TILES="", FAULTY_UPLOAD_SLEEP="1.0", **FAULTY_ENV)
+    farm.wait_workers(1)
+    scene = tiny_scene(spp=4)
+    jid = farm.client.submit(scene)["id"]
+    job = farm.wait_job(jid, timeout=90)
+    assert job["state"] == "done" and [t["attempts"] for t in job["tiles"]] == [1, 1, 1, 1]
+    farm.workers[0].send_signal(signal.SIGTERM)  # it flushes and closes its log
+    assert farm.workers[0].wait(timeout=30) == 0
+    log = (farm.logs / "worker0.log").read_text()
+    assert "INFO clfarm.worker: job" in log, "the log is the worker's"
+    assert "lost the lease" not in log and "taken over" not in log, [line for line in log.splitlines() if "lost" in line]
