@@ -1686,10 +1686,12 @@ components:
         failed:
           type: integer
           title: Failed
+          description: tasks whose last attempt failed (an error or a timeout) when the job ended
           default: 0
         cancelled:
           type: integer
           title: Cancelled
+          description: tasks the job ended without, none of whose attempts failed last
           default: 0
       type: object
       required:

@@ -229,10 +229,11 @@ def status(
         c = j["counts"]
         stage = f"  stage {j['stage']}" if j.get("stage") else ""
         waiting = f", {c['waiting']} waiting" if c.get("waiting") else ""
+        cancelled = f", {c['cancelled']} cancelled" if c.get("cancelled") else ""
         out.print(
             f"[bold]{j['id']}[/] {j['name']}: [bold]{j['state']}[/]  priority {j['priority']}{stage}  "
             f"tiles {c['done']}/{c['total']} done, {c['rendering']} rendering, {c['queued']} queued{waiting}, "
-            f"{c['failed']} failed",
+            f"{c['failed']} failed{cancelled}",
             highlight=False,
         )
         pc = j.get("photon_counts")

@@ -8,8 +8,10 @@ machine agrees).
 
 A tile moves ``queued → rendering → done``; ``rendering → queued`` again when
 its worker fails it (under the attempt limit), gives it back (SIGTERM) or
-stops renewing its lease and another worker takes it over. ``failed`` and
-``cancelled`` tiles belong to failed and cancelled jobs.
+stops renewing its lease and another worker takes it over. When the job ends
+without it, a tile whose last attempt failed (an error or a timeout, on its
+last attempt or while it waited for its retry) is ``failed``, with its error;
+any other unfinished tile is ``cancelled``. The counts say the same.
 
 Tasks come in kinds: tiles, and for a photon-mapping job photon tasks (one
 per chunk of photons per pass), which move through the same states. A kind
@@ -85,8 +87,8 @@ class TileCounts(BaseModel):
     queued: int = 0
     rendering: int = 0
     done: int = 0
-    failed: int = 0
-    cancelled: int = 0
+    failed: int = Field(default=0, description="tasks whose last attempt failed (an error or a timeout) when the job ended")
+    cancelled: int = Field(default=0, description="tasks the job ended without, none of whose attempts failed last")
 
 
 class Job(BaseModel):

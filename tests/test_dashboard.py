@@ -9,7 +9,10 @@ screenshots.
 
 from __future__ import annotations
 
+import itertools
+import math
 import os
+import re
 import shutil
 import time
 from pathlib import Path
@@ -233,3 +236,23 @@ def test_the_dashboard_fits_a_phone(browser, farm, rest, shots):
         pg.screenshot(path=str(shots / "phone-job.png"), full_page=True)
     finally:
         context.close()
+
+
+def test_tile_states_have_distinct_colours_and_each_its_own_rule():
+    # Queued and cancelled were two near-identical greys (#64748b, #6b7280); failed, cancelled
+    # and queued must never look alike, in the tile map, its legend (which uses these
+    # colours) and the state badges.
+    static = Path(__file__).resolve().parent.parent / "service" / "api" / "static"
+    css = (static / "app.css").read_text()
+    hexes = {m[1]: m[2] for m in re.finditer(r"--s-([a-z]+):\s*#([0-9a-fA-F]{6})\b", css)}
+    rgb = {k: tuple(int(v[i : i + 2], 16) for i in (0, 2, 4)) for k, v in hexes.items()}
+    tile_states = ["waiting", "queued", "rendering", "done", "failed", "cancelled"]
+    for a, b in itertools.combinations(tile_states, 2):
+        assert math.dist(rgb[a], rgb[b]) >= 60, f"tile states {a} and {b} look alike: #{hexes[a]} vs #{hexes[b]}"
+        assert hexes[a].lower() != hexes[b].lower()
+    for s in tile_states:
+        assert re.search(rf"\.tile\.{s}\s*\{{[^}}]*var\(--s-{s}\)", css), f"no .tile.{s} rule in its own colour"
+        assert re.search(rf"\.badge\.s-{s}|\.tile\.{s}", css)
+    js = (static / "app.js").read_text()
+    listed = re.search(r"const TILE_STATES = \[([^\]]*)\]", js)[1]
+    assert all(f"'{s}'" in listed for s in tile_states), "the legend lists every tile state"
