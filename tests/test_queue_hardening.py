@@ -77,6 +77,13 @@ def test_scripts_with_bad_numbers_write_nothing(queue):
         queue._heartbeat(args=["clfarm", "w1", 3000, 3000, "inf", "host", "h"])
     assert not queue.r.exists("clfarm:worker:w1") and queue.r.zscore("clfarm:workers", "w1") is None
     assert queue.get_job("bad000").tiles[0].state == "queued"
+    task, _ = queue.claim("w1")
+    args = ["clfarm", "w1", "bad000", 0, task.fence, task.stream, task.entry_id, "boom", "[1, {}]", 3, 3, queue.lease_ms, "tile"]
+    with pytest.raises(redis.ResponseError, match="log lines"):
+        queue._fail(args=args)
+    job = queue.get_job("bad000")
+    assert job.tiles[0].state == "rendering" and job.tiles[0].error is None and job.log == []
+    assert queue.renew("w1", task) == "ok", "its entry is still pending"
 
 
 # -- item 4: fences are unguessable and only the claimant reports ---------------------------------

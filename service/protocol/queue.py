@@ -520,6 +520,10 @@ local worker, jid, n, fence, sk, id, err = ARGV[2], ARGV[3], ARGV[4], ARGV[5], A
 local lines, max_attempts, bl_after, lease_ms = cjson.decode(ARGV[9]), tonumber(ARGV[10]), tonumber(ARGV[11]), tonumber(ARGV[12])
 local kind = ARGV[13]
 if not (count_arg(max_attempts) and count_arg(bl_after) and count_arg(lease_ms)) then return redis.error_reply('fail: bad numbers') end
+if type(lines) ~= 'table' then return redis.error_reply('fail: log lines must be a list') end
+for _, line in ipairs(lines) do
+  if type(line) ~= 'string' then return redis.error_reply('fail: log lines must be strings') end
+end
 touch(lease_ms)
 local name = task_name(kind, n)
 local jk, tk = jkey(jid), tkey(jid, kind)
@@ -702,6 +706,7 @@ _HEARTBEAT = r"""
 -- ARGV: P, worker, ttl_ms, prune_ms, lease_ms, field, value, ...
 local worker, ttl, prune, lease_ms = ARGV[2], ARGV[3], tonumber(ARGV[4]), tonumber(ARGV[5])
 if not (count_arg(ttl) and count_arg(prune) and count_arg(lease_ms)) then return redis.error_reply('heartbeat: bad numbers') end
+if (#ARGV - 5) % 2 ~= 0 then return redis.error_reply('heartbeat: fields come in pairs') end
 touch(lease_ms)
 local wk = P .. ':worker:' .. worker
 redis.call('ZADD', P .. ':workers', NOW, worker)
