@@ -48,7 +48,7 @@ def fence_is_current(farm, job_id: str, task: int, fence: str, worker: str, kind
         raise ApiError(404, f"job {job_id} has no {label}")
     # The current fence is never shown: it is what makes a claim unforgeable.
     if current is None or not hmac.compare_digest(current, fence):
-        raise ApiError(409, f"fence: {fence} is not the current claim's ({label} was taken over, or never claimed with it)")
+        raise ApiError(409, f"fence: {fence} is stale or was never issued ({label} was taken over, or not claimed with it)")
     if claimant != worker:
         raise ApiError(409, f"worker: {worker} is not the worker that claimed {label}")
     return state != TileState.done.value
