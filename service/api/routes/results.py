@@ -1,8 +1,10 @@
 """Results of a job: the final EXR, the live preview, and tile EXRs (read, and uploaded by workers).
 
 A worker uploads a tile with ``PUT /v1/jobs/{id}/tiles/{n}.exr?fence=F&worker=W``.
-The API checks the fence token (a worker whose task was taken over gets 409
-and drops its result), checks that the EXR is the tile it claims to be,
+The API checks the fence token and that W is the tile's claimant (a worker
+whose task was taken over, or that never claimed it, gets 409 and nothing is
+stored), checks that the EXR is the tile it claims to be and that every
+pixel, weight and ``clfarm:seconds`` is finite (422 naming the channel or attribute),
 writes it atomically under the task's name, and then marks the tile done and
 XACKs it in one script. The upload that completes the last tile triggers the
 job's single finalize.
