@@ -786,11 +786,11 @@ paths:
         in: query
         required: true
         schema:
-          type: integer
-          minimum: 1
-          description: the fence token the claim returned
+          type: string
+          pattern: ^[0-9a-f]{1,16}$
+          description: the fence token the claim returned (16 hex digits)
           title: Fence
-        description: the fence token the claim returned
+        description: the fence token the claim returned (16 hex digits)
       - name: worker
         in: query
         required: true
@@ -905,11 +905,11 @@ paths:
         in: query
         required: true
         schema:
-          type: integer
-          minimum: 1
-          description: the fence token the claim returned
+          type: string
+          pattern: ^[0-9a-f]{1,16}$
+          description: the fence token the claim returned (16 hex digits)
           title: Fence
-        description: the fence token the claim returned
+        description: the fence token the claim returned (16 hex digits)
       - name: worker
         in: query
         required: true
@@ -1804,12 +1804,12 @@ components:
         failed:
           type: integer
           title: Failed
-          description: out of attempts (the job failed)
+          description: tasks whose last attempt failed (an error or a timeout) when the job ended
           default: 0
         cancelled:
           type: integer
           title: Cancelled
-          description: dropped when the job was cancelled or failed
+          description: tasks the job ended without, none of whose attempts failed last
           default: 0
       type: object
       required:

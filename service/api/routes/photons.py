@@ -4,8 +4,8 @@ A photon job runs ``passes × photon_tasks`` photon tasks first (task
 ``pass * photon_tasks + chunk``); its gather tiles wait in the queue until
 every one is done. A worker uploads a task's photons with
 ``PUT /v1/jobs/{id}/photons/{pass}/{chunk}.npy?fence=F&worker=W&seconds=S``:
-exactly as a tile upload, the fence is checked (409 once the task was taken
-over), the body is validated (a 1-D ``.npy`` of the photon dtype, finite, no
+exactly as a tile upload, the fence and the claimant are checked (409 once the
+task was taken over, or for a worker that did not claim it), the body is validated (a 1-D ``.npy`` of the photon dtype, finite, no
 more photons than the task can store; 413 past the size such a task can
 produce), written atomically under the name of the task (job, pass, chunk),
 and then the task is marked done in one script; a second upload of a done
@@ -31,7 +31,7 @@ from ...jobs import TileState
 from ...protocol.photons import PhotonUploadError, check_photon_upload, concat_photon_lists, max_upload_bytes
 from ...users import User
 from ..deps import ApiError, Farm, check_job_owner, current_user, error_responses, get_farm, require_reader, require_worker
-from ..uploads import fence_is_current, read_body
+from ..uploads import fence_is_current, fence_query, read_body
 from .jobs import JobPath, _job_or_404
 from .results import UploadOutcome
 
@@ -73,7 +73,7 @@ async def put_photons(
     job_id: str = JobPath,
     pass_index: int = PassPath,
     chunk: int = ChunkPath,
-    fence: int = Query(..., ge=1, description="the fence token the claim returned"),
+    fence: str = fence_query(),
     worker: str = Query(..., min_length=1, max_length=200, description="the uploading worker's id"),
     seconds: float = Query(default=0.0, ge=0.0, le=1e7, description="trace time on the worker"),
     farm: Farm = Depends(get_farm),
@@ -87,10 +87,10 @@ async def put_photons(
 
 
 def _store(
-    farm: Farm, integ, job_id: str, pass_index: int, chunk: int, fence: int, worker: str, seconds: float, data: bytes
+    farm: Farm, integ, job_id: str, pass_index: int, chunk: int, fence: str, worker: str, seconds: float, data: bytes
 ) -> UploadOutcome:
     task = pass_index * integ.photon_tasks + chunk
-    if not fence_is_current(farm, job_id, task, fence, "photon", f"photon task {task}"):
+    if not fence_is_current(farm, job_id, task, fence, worker, "photon", f"photon task {task}"):
         return UploadOutcome(status="duplicate", done=0, total=0)
     try:
         check_photon_upload(data, integ.chunks()[chunk][1], integ.max_depth)

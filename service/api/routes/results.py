@@ -1,8 +1,10 @@
 """Results of a job: the final EXR, the live preview, and tile EXRs (read, and uploaded by workers).
 
 A worker uploads a tile with ``PUT /v1/jobs/{id}/tiles/{n}.exr?fence=F&worker=W``.
-The API checks the fence token (a worker whose task was taken over gets 409
-and drops its result), checks that the EXR is the tile it claims to be,
+The API checks the fence token and that W is the tile's claimant (a worker
+whose task was taken over, or that never claimed it, gets 409 and nothing is
+stored), checks that the EXR is the tile it claims to be and that every
+pixel, weight and ``clfarm:seconds`` is finite (422 naming the channel or attribute),
 writes it atomically under the task's name, and then marks the tile done and
 XACKs it in one script. The upload that completes the last tile triggers the
 job's single finalize.
@@ -19,7 +21,7 @@ from ...protocol.tile_result import TileResult
 from ...scene.tiles import splat_region
 from ...users import User
 from ..deps import ApiError, Farm, current_user, error_responses, get_farm, require_client, require_worker
-from ..uploads import fence_is_current, read_body
+from ..uploads import fence_is_current, fence_query, read_body
 from .jobs import JobPath, _job_or_404
 
 router = APIRouter(prefix="/v1/jobs", tags=["results"])
@@ -91,7 +93,7 @@ async def put_tile(
     request: Request,
     job_id: str = JobPath,
     tile: int = TilePath,
-    fence: int = Query(..., ge=1, description="the fence token the claim returned"),
+    fence: str = fence_query(),
     worker: str = Query(..., min_length=1, max_length=200, description="the uploading worker's id"),
     farm: Farm = Depends(get_farm),
 ) -> UploadOutcome:
@@ -101,8 +103,8 @@ async def put_tile(
     return await run_in_threadpool(_store_tile, farm, job_id, tile, fence, worker, body)
 
 
-def _store_tile(farm: Farm, job_id: str, tile: int, fence: int, worker: str, data: bytes) -> UploadOutcome:
-    if not fence_is_current(farm, job_id, tile, fence, "tile", f"tile {tile}"):
+def _store_tile(farm: Farm, job_id: str, tile: int, fence: str, worker: str, data: bytes) -> UploadOutcome:
+    if not fence_is_current(farm, job_id, tile, fence, worker, "tile", f"tile {tile}"):
         return UploadOutcome(status="duplicate", done=0, total=0)
     scene, grid = farm.assembler.scene(job_id), farm.assembler.tiles(job_id)
     if scene is None or grid is None:
