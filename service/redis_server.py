@@ -166,6 +166,8 @@ class PrivateRedis:
 
     # -- ownership of the data directory ---------------------------------------------------
     def _lock(self) -> None:
+        if self._lock_fd is not None:
+            return  # held already: this object restarts its own server (after a crash, say)
         path = self.dir / "lock"
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
         try:
