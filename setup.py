@@ -7,6 +7,8 @@ setup(
         Extension(
             "worker.bvh._build",
             sources=["worker/bvh/_build.c"],
+            # generated from kernels/layout/bvh.py (python -m kernels.layout), committed
+            depends=["worker/bvh/bvh_layout.h"],
             extra_compile_args=["-O3", "-std=c99", "-fno-math-errno"],
         )
     ]

@@ -5,6 +5,10 @@
 folder. Expanding includes ourselves (instead of passing ``-I`` to the
 compiler) keeps PoCL's binary cache keyed on the full text, so an edited
 header can never leave a stale binary in ``POCL_CACHE_DIR``.
+
+Every program starts with the device layout (`kernels.layout.opencl_prelude`):
+the records, codes and argument lists declared once in Python, which the host
+packs and binds by.
 """
 
 from __future__ import annotations
@@ -12,6 +16,8 @@ from __future__ import annotations
 import re
 from functools import cache
 from pathlib import Path
+
+from .layout import opencl_prelude
 
 ROOT = Path(__file__).resolve().parent
 _INCLUDE = re.compile(r'^\s*#\s*include\s+"([^"]+)"\s*$', re.M)
@@ -45,15 +51,16 @@ def _source(name: str) -> str:
 
 
 def source(name: str, prelude: str = "") -> str:
-    """The program text of ``name`` with includes expanded; ``prelude`` is prepended verbatim."""
-    return prelude + _source(name)
+    """The program text of ``name`` with includes expanded, after the device layout and ``prelude``."""
+    return opencl_prelude() + prelude + _source(name)
 
 
 def source_from_text(text: str, prelude: str = "") -> str:
-    """Expand the includes of a program given as text (test kernels use this)."""
+    """Expand the includes of a program given as text (test kernels use this), after the
+    device layout and ``prelude``."""
     seen: set[Path] = set()
 
     def include(m: re.Match) -> str:
         return _expand((ROOT / m.group(1)).resolve(), seen, ())
 
-    return prelude + _INCLUDE.sub(include, text)
+    return opencl_prelude() + prelude + _INCLUDE.sub(include, text)

@@ -60,7 +60,7 @@ __kernel void packet_closest_k(GEOMETRY_PARAMS, int mode, __global const float4*
                                __global const int* mask, int n, __global float4* out) {
     const int base = get_global_id(0) * LANES;
     if (base >= n) return;
-    GEOMETRY_INIT(g);
+    const SceneGeometry g = scene_geometry(GEOMETRY_PARAMS_ARGS);
     lv3 o, d;
     lf tmax, t, u, v;
     li active, prim;
@@ -79,7 +79,7 @@ __kernel void packet_occluded_k(GEOMETRY_PARAMS, int mode, __global const float4
                                 __global const int* mask, int n, __global int* out) {
     const int base = get_global_id(0) * LANES;
     if (base >= n) return;
-    GEOMETRY_INIT(g);
+    const SceneGeometry g = scene_geometry(GEOMETRY_PARAMS_ARGS);
     lv3 o, d;
     lf tmax;
     li active;

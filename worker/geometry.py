@@ -30,6 +30,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from kernels.layout.kernel_args import GEOMETRY_PARAMS
+
 from .bvh.build import BVH, EMPTY_REF, build_bvh
 
 # Padding for empty buffers: OpenCL has no zero-sized buffers.
@@ -185,7 +187,17 @@ class GeometryBuffers:
         prims = self.bvh.prims if self.bvh.prims.size else _DUMMY
         nb = cl.Buffer(device.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=nodes)
         pb = cl.Buffer(device.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=prims)
-        args = GeometryArgs([nb, pb, np.int32(self.bvh.root), np.int32(self.n_triangles), np.int32(self.n_spheres)])
+        args = GeometryArgs(
+            GEOMETRY_PARAMS.bind(
+                {
+                    "nodes": nb,
+                    "prims": pb,
+                    "root": np.int32(self.bvh.root),
+                    "n_triangles": np.int32(self.n_triangles),
+                    "n_spheres": np.int32(self.n_spheres),
+                }
+            )
+        )
         args.n_primitives = self.n_primitives
         return DeviceGeometry(
             nodes=nb,

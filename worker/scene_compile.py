@@ -1,4 +1,4 @@
-"""Scene → flat arrays for the device (the layouts of kernels/integrators/scene_data.cl).
+"""Scene → flat arrays for the device (the layouts of kernels/scene/scene_data.cl).
 
 Everything becomes world space here, once per job: meshes are loaded and
 transformed (points by M, normals by the inverse transpose of M, winding
@@ -17,8 +17,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from kernels.layout import lanes, lights, materials, scene_records
 from service.scene import Scene
-from service.scene.materials import MATERIAL_CODES, BlinnPhong, Conductor, Dielectric, Diffuse, Mirror
+from service.scene.materials import BlinnPhong, Conductor, Dielectric, Diffuse, Mirror
 from service.scene.meshfile import load_mesh
 from service.scene.shapes import Box, Mesh, Quad, Rectangle, Sphere
 from service.scene.transforms import transform_normals, transform_points
@@ -27,9 +28,17 @@ from .assets import AssetSource
 from .geometry import find_parallelograms
 from .texture_atlas import TextureAtlas
 
-LIGHT_TRIANGLE, LIGHT_SPHERE, LIGHT_POINT, LIGHT_ENVIRONMENT = 0, 1, 2, 3
-PRIM_FLAG_EMIT_TWO_SIDED, PRIM_FLAG_FLIPPED, PRIM_FLAG_TEXTURED = 1, 2, 4
-MAT_FLAG_TWO_SIDED = 1
+# The device codes and records (kernels/layout/): the contract names types, the worker codes them.
+LIGHT_TRIANGLE, LIGHT_SPHERE, LIGHT_POINT, LIGHT_ENVIRONMENT = (
+    lights.TYPES[f"LIGHT_{t}"] for t in ("TRIANGLE", "SPHERE", "POINT", "ENVIRONMENT")
+)
+PRIM_FLAG_EMIT_TWO_SIDED, PRIM_FLAG_FLIPPED, PRIM_FLAG_TEXTURED = (
+    scene_records.PRIM_FLAGS[f"PRIM_FLAG_{f}"] for f in ("EMIT_TWO_SIDED", "FLIPPED", "TEXTURED")
+)
+MAT_FLAG_TWO_SIDED = materials.FLAGS["MAT_FLAG_TWO_SIDED"]
+MATERIAL_CODES = materials.MATERIAL_CODES
+MATERIAL_DTYPE = np.dtype(materials.MATERIAL.numpy_dtype())
+LIGHT_DTYPE = np.dtype(lights.LIGHT.numpy_dtype())
 
 _BOX_QUADS = np.array(
     [
@@ -76,7 +85,7 @@ class CompiledScene:
 
     @property
     def tri_uv_records(self) -> np.ndarray:
-        """(n, 8) float32 of kernels/integrators/scene_data.cl: the vertices' (u, v), then the
+        """(n, 8) float32 of kernels/scene/scene_data.cl: the vertices' (u, v), then the
         (u, v) units per world unit, sqrt(uv area / area) (0 for a degenerate triangle), 0."""
         rec = np.zeros((len(self.tri_uvs), 8), np.float32)
         rec[:, :6] = self.tri_uvs.reshape(-1, 6)
@@ -97,48 +106,42 @@ def _rgb_or_texture(value) -> tuple:
 
 
 def material_record(m) -> np.ndarray:
-    rec = np.zeros((4, 4), np.float32)
-    rec[0, 0] = MATERIAL_CODES[m.type]
+    """The (4, 4) float32 record of kernels/layout/materials.py: MATERIAL."""
+    rec = np.zeros((), MATERIAL_DTYPE)
+    rec["type"] = MATERIAL_CODES[m.type]
     if isinstance(m, Diffuse):
-        rec[0, 1] = MAT_FLAG_TWO_SIDED if m.two_sided else 0
-        rec[1, :3] = _rgb_or_texture(m.reflectance)
+        rec["flags"] = MAT_FLAG_TWO_SIDED if m.two_sided else 0
+        rec["c0"] = _rgb_or_texture(m.reflectance)
     elif isinstance(m, BlinnPhong):
-        rec[0, 1] = MAT_FLAG_TWO_SIDED if m.two_sided else 0
-        rec[0, 2] = m.exponent
-        rec[1, :3] = _rgb_or_texture(m.kd)
-        rec[2, :3] = m.ks
+        rec["flags"] = MAT_FLAG_TWO_SIDED if m.two_sided else 0
+        rec["p0"] = m.exponent
+        rec["c0"] = _rgb_or_texture(m.kd)
+        rec["c1"] = m.ks
     elif isinstance(m, Mirror):
-        rec[0, 1] = MAT_FLAG_TWO_SIDED
-        rec[1, :3] = m.reflectance
+        rec["flags"] = MAT_FLAG_TWO_SIDED
+        rec["c0"] = m.reflectance
     elif isinstance(m, Conductor):
-        rec[0, 1] = MAT_FLAG_TWO_SIDED
-        rec[1, :3] = m.eta
-        rec[2, :3] = m.k
-        rec[3, :3] = m.tint
+        rec["flags"] = MAT_FLAG_TWO_SIDED
+        rec["c0"] = m.eta
+        rec["c1"] = m.k
+        rec["c2"] = m.tint
     elif isinstance(m, Dielectric):
-        rec[0, 1] = MAT_FLAG_TWO_SIDED
-        rec[0, 2] = m.ior
-        rec[1, :3] = m.tint
+        rec["flags"] = MAT_FLAG_TWO_SIDED
+        rec["p0"] = m.ior
+        rec["c0"] = m.tint
     else:  # pragma: no cover - the contract admits no other type
         raise ValueError(f"unknown material type {m.type}")
-    return rec
+    return rec.reshape(1).view(np.float32).reshape(4, 4).copy()
 
 
-# Lane tables (kernels/integrators/scene_data.cl): the lights and materials of scenes
-# with at most LANE_TABLE_W of them, one row per field and one column per light or
-# material, so that a packet of paths reads a field for all its lanes with one
-# register permute instead of a gather. Rows:
-LANE_TABLE_W = 32
-LT_LIGHT_TYPE, LT_LIGHT_INDEX, LT_LIGHT_FLAGS, LT_LIGHT_PMF = 0, 1, 2, 3
-LT_LIGHT_LE = 4  # 3 rows: radiance / intensity
-LT_LIGHT_AREA = 7
-LT_LIGHT_P = 8  # 3 rows: triangle p0, point position, sphere centre
-LT_LIGHT_E1 = 11  # 3 rows: triangle p1 - p0 (sphere: radius in the first)
-LT_LIGHT_E2 = 14  # 3 rows: triangle p2 - p0
-LT_LIGHT_N = 17  # 3 rows: triangle unit normal
-LT_ALIAS_KEEP, LT_ALIAS_INDEX = 20, 21
-LT_MAT = 22  # 13 rows: type, flags, p0, p1, c0 rgb, c1 rgb, c2 rgb
-LANE_TABLE_ROWS = 35
+# Lane tables (kernels/layout/lanes.py): the lights and materials of scenes with at
+# most LANE_TABLE_W of them, one row per field and one column per light or material.
+LANE_TABLE_W = lanes.LANE_TABLE_W
+LT_LIGHT_TYPE, LT_LIGHT_INDEX, LT_LIGHT_FLAGS, LT_LIGHT_PMF = (lanes.ROWS[f"LT_LIGHT_{f}"] for f in ("TYPE", "INDEX", "FLAGS", "PMF"))
+LT_LIGHT_LE, LT_LIGHT_AREA, LT_LIGHT_P = lanes.ROWS["LT_LIGHT_LE"], lanes.ROWS["LT_LIGHT_AREA"], lanes.ROWS["LT_LIGHT_P"]
+LT_LIGHT_E1, LT_LIGHT_E2, LT_LIGHT_N = lanes.ROWS["LT_LIGHT_E1"], lanes.ROWS["LT_LIGHT_E2"], lanes.ROWS["LT_LIGHT_N"]
+LT_ALIAS_KEEP, LT_ALIAS_INDEX, LT_MAT = lanes.ROWS["LT_ALIAS_KEEP"], lanes.ROWS["LT_ALIAS_INDEX"], lanes.ROWS["LT_MAT"]
+LANE_TABLE_ROWS = lanes.ROWS["LANE_TABLE_ROWS"]
 
 
 def lane_tables(
@@ -389,7 +392,8 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
 
 
 def _lights(scene, triangles, tri_info, spheres, sphere_info, emissions):
-    """Light records and their powers; fills the light column of tri_info / sphere_info."""
+    """Light records (kernels/layout/lights.py: LIGHT, as (n, 3, 4) float32) and their powers;
+    fills the light column of tri_info / sphere_info."""
     recs, power = [], []
     emit_tris = np.nonzero(tri_info[:, 2] >= 0)[0]
     if emit_tris.size:
@@ -398,12 +402,12 @@ def _lights(scene, triangles, tri_info, spheres, sphere_info, emissions):
         le = emissions[tri_info[emit_tris, 2], :3].astype(np.float64)
         sides = np.where(tri_info[emit_tris, 3] & PRIM_FLAG_EMIT_TWO_SIDED, 2.0, 1.0)
         lum = 0.2126 * le[:, 0] + 0.7152 * le[:, 1] + 0.0722 * le[:, 2]
-        rec = np.zeros((emit_tris.size, 3, 4), np.float32)
-        rec[:, 0, 0] = LIGHT_TRIANGLE
-        rec[:, 0, 1] = emit_tris
-        rec[:, 0, 2] = tri_info[emit_tris, 3]
-        rec[:, 1, :3] = le
-        rec[:, 1, 3] = area
+        rec = np.zeros(emit_tris.size, LIGHT_DTYPE)
+        rec["type"] = LIGHT_TRIANGLE
+        rec["index"] = emit_tris
+        rec["flags"] = tri_info[emit_tris, 3]
+        rec["le"] = le
+        rec["area"] = area
         tri_info[emit_tris, 1] = np.arange(emit_tris.size, dtype=np.int32)
         recs.append(rec)
         power.append(lum * area * math.pi * sides)
@@ -412,35 +416,38 @@ def _lights(scene, triangles, tri_info, spheres, sphere_info, emissions):
         r = float(spheres[i, 3])
         le = emissions[sphere_info[i, 2], :3]
         area = 4.0 * math.pi * r * r
-        rec = np.zeros((1, 3, 4), np.float32)
-        rec[0, 0, :3] = (LIGHT_SPHERE, i, sphere_info[i, 3])
-        rec[0, 1, :3] = le
-        rec[0, 1, 3] = area
+        rec = np.zeros(1, LIGHT_DTYPE)
+        rec["type"], rec["index"], rec["flags"] = LIGHT_SPHERE, i, sphere_info[i, 3]
+        rec["le"] = le
+        rec["area"] = area
         sphere_info[i, 1] = base
         base += 1
         recs.append(rec)
         sides = 2.0 if sphere_info[i, 3] & PRIM_FLAG_EMIT_TWO_SIDED else 1.0
         power.append(np.array([luminance(le) * area * math.pi * sides]))
     for light in scene.point_lights():
-        rec = np.zeros((1, 3, 4), np.float32)
-        rec[0, 0, 0] = LIGHT_POINT
-        rec[0, 1, :3] = light.intensity
-        rec[0, 2, :3] = light.position
+        rec = np.zeros(1, LIGHT_DTYPE)
+        rec["type"] = LIGHT_POINT
+        rec["le"] = light.intensity
+        rec["position"] = light.position
         recs.append(rec)
         power.append(np.array([4.0 * math.pi * luminance(light.intensity)]))
     env = scene.environment()
     if env is not None and max(env.radiance) > 0.0:
         lo, hi = _bounds(triangles, spheres)
         radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-3)
-        rec = np.zeros((1, 3, 4), np.float32)
-        rec[0, 0, 0] = LIGHT_ENVIRONMENT
-        rec[0, 1, :3] = env.radiance
+        rec = np.zeros(1, LIGHT_DTYPE)
+        rec["type"] = LIGHT_ENVIRONMENT
+        rec["le"] = env.radiance
         recs.append(rec)
         # pbrt's estimate of an infinite light's power: 4 pi^2 R^2 L over the scene's bounding sphere.
         power.append(np.array([4.0 * math.pi * math.pi * radius * radius * luminance(env.radiance)]))
     if not recs:
         return np.zeros((0, 3, 4), np.float32), np.zeros(0)
-    return np.concatenate(recs).astype(np.float32), np.concatenate(power)
+    # the records as the kernels index them: three float4 per light
+    out = np.zeros(sum(len(r) for r in recs), LIGHT_DTYPE)  # concatenate would drop the padding
+    out[:] = np.concatenate(recs)
+    return out.view(np.float32).reshape(-1, 3, 4), np.concatenate(power)
 
 
 def _bounds(triangles: np.ndarray, spheres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -1,13 +1,15 @@
 """A compiled scene made resident on the device: its buffers, uploaded once per job.
 
-`SceneBuffers.kernel_args` is the SCENE_DATA_PARAMS argument list of
-kernels/integrators/scene_data.cl, in order; the geometry core's own buffers
-(BVH, primitives) come from worker.geometry.
+`SceneBuffers.kernel_args` is the SCENE_DATA_PARAMS argument list
+(kernels/layout/kernel_args.py), bound by name; the geometry core's own
+buffers (BVH, primitives) come from worker.geometry.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from kernels.layout.kernel_args import SCENE_DATA_PARAMS
 
 from .device import Device
 from .scene_compile import CompiledScene
@@ -27,22 +29,25 @@ class SceneBuffers:
         self.tri_verts = np.zeros((len(cs.triangles), 3, 4), np.float32)
         self.tri_verts[..., :3] = cs.triangles
         spheres = cs.spheres if len(cs.spheres) else np.zeros((0, 4), np.float32)
-        self.buffers = [
-            _buffer(device, self.tri_verts, np.float32),
-            _buffer(device, cs.tri_normals, np.float32),
-            _buffer(device, cs.tri_info, np.int32),
-            _buffer(device, spheres, np.float32),
-            _buffer(device, cs.sphere_info, np.int32),
-            _buffer(device, cs.materials, np.float32),
-            _buffer(device, cs.emissions, np.float32),
-            _buffer(device, cs.lights, np.float32),
-            _buffer(device, cs.light_table, np.float32),
-            _buffer(device, cs.tri_ng, np.float32),
-            _buffer(device, cs.lane_tables, np.float32),
-            _buffer(device, cs.tri_uv_records, np.float32),
-            _buffer(device, cs.textures.texels, np.float32),
-            _buffer(device, cs.textures.info, np.float32),
-            _buffer(device, cs.textures.levels, np.float32),
-        ]
-        self.kernel_args = self.buffers + [np.int32(cs.n_lights), np.int32(cs.env_light), np.int32(len(cs.materials))]
+        buffers = {
+            "tri_verts": (self.tri_verts, np.float32),
+            "tri_normals": (cs.tri_normals, np.float32),
+            "tri_info": (cs.tri_info, np.int32),
+            "spheres": (spheres, np.float32),
+            "sphere_info": (cs.sphere_info, np.int32),
+            "materials": (cs.materials, np.float32),
+            "emissions": (cs.emissions, np.float32),
+            "lights": (cs.lights, np.float32),
+            "light_table": (cs.light_table, np.float32),
+            "tri_ng": (cs.tri_ng, np.float32),
+            "tables": (cs.lane_tables, np.float32),
+            "tri_uvs": (cs.tri_uv_records, np.float32),
+            "texels": (cs.textures.texels, np.float32),
+            "tex_info": (cs.textures.info, np.float32),
+            "tex_levels": (cs.textures.levels, np.float32),
+        }
+        values: dict = {name: _buffer(device, array, dtype) for name, (array, dtype) in buffers.items()}
+        self.buffers = list(values.values())
+        values.update(n_lights=np.int32(cs.n_lights), env_light=np.int32(cs.env_light), n_materials=np.int32(len(cs.materials)))
+        self.kernel_args = SCENE_DATA_PARAMS.bind(values)
         self.nbytes = sum(b.size for b in self.buffers)

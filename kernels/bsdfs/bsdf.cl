@@ -18,13 +18,7 @@
 #include "core/lanes.cl"
 #include "sampling/warp.cl"
 
-#define MAT_DIFFUSE     0
-#define MAT_BLINN_PHONG 1
-#define MAT_MIRROR      2
-#define MAT_CONDUCTOR   3
-#define MAT_DIELECTRIC  4
-
-#define MAT_FLAG_TWO_SIDED 1
+// MAT_* codes, MAT_FLAG_* and the material record: kernels/layout/materials.py.
 
 typedef struct {
     li type;

@@ -24,11 +24,7 @@ typedef struct {
 
 // The camera and tile-pass arguments that every integrator kernel takes after the
 // scene's (host side: worker/integrators/*.py pass them in this order).
-#define CAMERA_TILE_PARAMS                                                     \
-    float4 cam_origin, float4 cam_right, float4 cam_up, float4 cam_forward,    \
-    int film_w, int film_h,                                                    \
-    int tile_x0, int tile_y0, int tile_w, int tile_h,                          \
-    int sample0, int n_samples
+// CAMERA_TILE_PARAMS (the camera vectors, film size, tile and samples): kernels/layout/kernel_args.py.
 
 inline Camera camera_make(float4 origin, float4 right, float4 up, float4 forward, int w, int h) {
     Camera c;

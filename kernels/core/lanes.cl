@@ -215,7 +215,7 @@ inline lv3 gather_f3(__global const float4* p, li idx) {
 #endif
 // row[idx] per lane from a table row of at most LANE_TABLE_W = 32 floats: one
 // two-source register permute on AVX-512 (instead of a gather).
-#define LANE_TABLE_W 32
+// (LANE_TABLE_W: kernels/layout/lanes.py)
 #if LANES == 16 && defined(__AVX512F__)
 inline lf lane_table(__global const float* row, li idx) {
     const lf a = *(__global const lf*)row, b = *(__global const lf*)(row + 16);

@@ -1,5 +1,6 @@
-// Device layout of the BVH and its leaf packets (written by worker/bvh/_build.c;
-// keep both in sync), and the small vector helpers of the intersection core.
+// Device layout of the BVH and its leaf packets (declared in kernels/layout/bvh.py,
+// which worker/bvh/_build.c builds against), and the small vector helpers of the
+// intersection core.
 // float32 throughout.
 //
 // nodes: BVH_NODE_FLOATS floats (256 bytes) per 8-wide node: child boxes as SoA
@@ -42,20 +43,10 @@
 // rows are GEOM_PACKET_W-float aligned (buffers are allocated 128-byte aligned)
 #define PK_LOAD(pk, row) (*(__global const PKF*)((pk) + (row) * GEOM_PACKET_W))
 
-#define BVH_WIDE 8
-#define BVH_NODE_FLOATS 64
-#define BVH_CHILD_OFFSET 48
-#define BVH_EMPTY_REF (-2147483647 - 1)
-#define TRI_ROWS 10
-#define SPH_ROWS 6
-#define TRI_ID_ROW 9
-#define SPH_ID_ROW 5
-#define LEAF_TRI 0
-#define LEAF_SPH 1
-#define LEAF_PAR 2
-#define LEAF_KIND(code) ((code) >> 29)
-#define LEAF_PACKETS(code) ((((code) >> 26) & 7) + 1)
-#define LEAF_OFFSET(code) ((code) & 0x3FFFFFF)
+// BVH_*, TRI_/PAR_/SPH_ rows, LEAF_* kinds and shifts: kernels/layout/bvh.py.
+#define LEAF_KIND(code) ((code) >> LEAF_KIND_SHIFT)
+#define LEAF_PACKETS(code) ((((code) >> LEAF_PACKETS_SHIFT) & (LEAF_MAX_PACKETS - 1)) + 1)
+#define LEAF_OFFSET(code) ((code) & ((1 << LEAF_OFFSET_BITS) - 1))
 // the first packet of a leaf
 #define LEAF_PRIMS(prims, code) ((prims) + (size_t)LEAF_OFFSET(code) * (2 * GEOM_PACKET_W))
 

@@ -34,10 +34,6 @@
 #include "geometry/triangle_intersector_moeller.cl"
 
 // Packet rows (bvh_layout.cl): p0 xyz, e1 xyz, e2 xyz, id a, dk, id b.
-#define PAR_ROWS 12
-#define PAR_IDA_ROW 9
-#define PAR_DK_ROW 10
-#define PAR_IDB_ROW 11
 
 #define PAR_PACKET_BODY(pk, o, d, dsc)                                                   \
     MT_PACKET_FRONT(pk, o, d)                                                             \

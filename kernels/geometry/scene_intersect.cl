@@ -1,7 +1,7 @@
 // The intersection core every integrator includes.
 //
 //   __kernel void k(GEOMETRY_PARAMS, __global ... other) {
-//       GEOMETRY_INIT(g);
+//       const SceneGeometry g = scene_geometry(GEOMETRY_PARAMS_ARGS);
 //       ... scene_intersect(&g, &ray, &hit) ... scene_occluded(&g, &ray) ...
 //   }
 // and on the host: kernel(queue, gsize, lsize, *device_geometry.kernel_args, ...).
@@ -29,18 +29,16 @@ typedef struct {
     int n_spheres;
 } SceneGeometry;
 
-#define GEOMETRY_PARAMS                                    \
-    __global const float* restrict geom_nodes,             \
-    __global const float* restrict geom_prims,             \
-    int geom_root, int geom_n_triangles, int geom_n_spheres
-
-#define GEOMETRY_INIT(g)                 \
-    SceneGeometry g;                     \
-    g.nodes = geom_nodes;                \
-    g.prims = geom_prims;                \
-    g.root = geom_root;                  \
-    g.n_triangles = geom_n_triangles;    \
-    g.n_spheres = geom_n_spheres
+// GEOMETRY_PARAMS (kernels/layout/kernel_args.py) as one value
+inline SceneGeometry scene_geometry(GEOMETRY_PARAMS) {
+    SceneGeometry g;
+    g.nodes = geom_nodes;
+    g.prims = geom_prims;
+    g.root = geom_root;
+    g.n_triangles = geom_n_triangles;
+    g.n_spheres = geom_n_spheres;
+    return g;
+}
 
 inline bool scene_intersect(const SceneGeometry* g, const Ray* ray, Hit* hit) {
     return bvh_closest(g->nodes, g->prims, g->root, ray->o, ray->d, ray->tmax, hit);

@@ -15,7 +15,7 @@ __kernel void trace_closest(GEOMETRY_PARAMS, __global const float4* restrict org
                             int n, __global float4* restrict out) {
     const int i = get_global_id(0);
     if (i >= n) return;
-    GEOMETRY_INIT(g);
+    const SceneGeometry g = scene_geometry(GEOMETRY_PARAMS_ARGS);
     Ray r = trace_rays_load(org, dir, i);
     Hit h;
     h.t = -1.0f;
@@ -31,7 +31,7 @@ __kernel void trace_occluded(GEOMETRY_PARAMS, __global const float4* restrict or
                              int n, __global int* restrict out) {
     const int i = get_global_id(0);
     if (i >= n) return;
-    GEOMETRY_INIT(g);
+    const SceneGeometry g = scene_geometry(GEOMETRY_PARAMS_ARGS);
     Ray r = trace_rays_load(org, dir, i);
     out[i] = scene_occluded(&g, &r) ? 1 : 0;
 }

@@ -21,7 +21,7 @@
 #define LANES 16
 #endif
 #include "core/lanes.cl"
-#include "integrators/scene_data.cl"
+#include "scene/scene_data.cl"
 #include "lights/light.cl"
 #include "camera/pinhole.cl"
 #include "sampling/sobol_owen.cl"
@@ -132,8 +132,8 @@ __kernel void path_trace(
     const int base = get_global_id(0) * LANES * rounds;
     if (base >= n_items) return;
     const int end = min(n_items, base + LANES * rounds);
-    GEOMETRY_INIT(geo);
-    SCENE_DATA_INIT(sd);
+    const SceneGeometry geo = scene_geometry(GEOMETRY_PARAMS_ARGS);
+    SceneData sd = scene_data(SCENE_DATA_PARAMS_ARGS);
     const Camera cam = camera_make(cam_origin, cam_right, cam_up, cam_forward, film_w, film_h);
     const float depth_scale = 1.0f / __builtin_sqrtf(dot(cam.forward, cam.forward));
     const float3 env_Le = environment_radiance(&sd);

@@ -12,7 +12,7 @@
 // Photons live in a hashed uniform grid of cell size 2 r_max (worker/photon_map.py):
 // the sphere of radius r_max around x overlaps at most the 2x2x2 block of cells
 // nearest to it.
-#include "integrators/scene_data.cl"
+#include "scene/scene_data.cl"
 #include "lights/light.cl"
 #include "camera/pinhole.cl"
 #include "sampling/sobol_owen.cl"
@@ -92,8 +92,8 @@ __kernel void photon_gather(
 {
     int gid = get_global_id(0);
     if (gid >= tile_w * tile_h * n_samples) return;
-    GEOMETRY_INIT(geo);
-    SCENE_DATA_INIT(sd);
+    const SceneGeometry geo = scene_geometry(GEOMETRY_PARAMS_ARGS);
+    SceneData sd = scene_data(SCENE_DATA_PARAMS_ARGS);
     Camera cam = camera_make(cam_origin, cam_right, cam_up, cam_forward, film_w, film_h);
     Sampler smp;
     float2 film;

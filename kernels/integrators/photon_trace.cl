@@ -7,7 +7,7 @@
 //
 // Importance transport differs from radiance transport in one place: refraction
 // conserves a photon's power (no 1/eta^2 factor).
-#include "integrators/scene_data.cl"
+#include "scene/scene_data.cl"
 #include "lights/light_emit.cl"
 #include "sampling/sobol_owen.cl"
 
@@ -24,8 +24,8 @@ __kernel void photon_trace(
 {
     int i = get_global_id(0);
     if (i >= n_photons) return;
-    GEOMETRY_INIT(geo);
-    SCENE_DATA_INIT(sd);
+    const SceneGeometry geo = scene_geometry(GEOMETRY_PARAMS_ARGS);
+    SceneData sd = scene_data(SCENE_DATA_PARAMS_ARGS);
     uint photon = (uint)(photon0 + i);
     // The photon number is the sample index: emission is a low-discrepancy sequence over photons.
     Sampler smp = sampler_start(seed, pass, photon, 0u);

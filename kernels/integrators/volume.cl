@@ -25,7 +25,7 @@
 // (empty-space skipping; the image is the same, see grid_trilinear.cl).
 // out_aov1.w holds the number of segments marched, skipped ones included (the film replaces the w of
 // the AOV sums by the sample count, so it is free; bench/volume.py reads it).
-#include "integrators/scene_data.cl"
+#include "scene/scene_data.cl"
 #include "lights/light.cl"
 #include "camera/pinhole.cl"
 #include "sampling/sobol_owen.cl"
@@ -218,8 +218,8 @@ __kernel void volume_render(
     int gid = get_global_id(0);
     int tile_pixels = tile_w * tile_h;
     if (gid >= tile_pixels * n_samples) return;
-    GEOMETRY_INIT(geo);
-    SCENE_DATA_INIT(sd);
+    const SceneGeometry geo = scene_geometry(GEOMETRY_PARAMS_ARGS);
+    SceneData sd = scene_data(SCENE_DATA_PARAMS_ARGS);
 
     // Dimensions: 0-1 film position, 2 first-step offset, 3-5 the surface's light sample.
     Camera cam = camera_make(cam_origin, cam_right, cam_up, cam_forward, film_w, film_h);

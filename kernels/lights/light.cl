@@ -12,13 +12,10 @@
 #ifndef LIGHTS_LIGHT_CL
 #define LIGHTS_LIGHT_CL
 
-#include "integrators/scene_data.cl"
+#include "scene/scene_data.cl"
 #include "sampling/warp.cl"
 
-#define LIGHT_TRIANGLE 0
-#define LIGHT_SPHERE 1
-#define LIGHT_POINT 2
-#define LIGHT_ENVIRONMENT 3
+// LIGHT_* types and the light record: kernels/layout/lights.py.
 
 // Below sin^2(1.5 deg) the cone formulas lose precision in float: use the small-angle forms (as pbrt-v4).
 #define SMALL_SIN2_F 0.00068523f

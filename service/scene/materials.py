@@ -84,5 +84,3 @@ class Dielectric(ContractModel):
 
 
 Material = Annotated[Diffuse | BlinnPhong | Mirror | Conductor | Dielectric, Field(discriminator="type")]
-
-MATERIAL_CODES = {"diffuse": 0, "blinn_phong": 1, "mirror": 2, "conductor": 3, "dielectric": 4}

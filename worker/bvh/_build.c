@@ -29,20 +29,16 @@
 #include <stdlib.h>
 #include <string.h>
 
-/* ---- device layout constants (mirror of bvh_layout.cl) ---------------------- */
-#define WIDE 8                    /* children per wide node */
-#define NODE_FLOATS 64            /* 6 x 8 bounds, 8 child refs, 8 pad: 256 bytes */
-#define CHILD_OFFSET 48
-#define EMPTY_REF ((int32_t)INT32_MIN)
-#define TRI_ROWS 10               /* v0xyz e1xyz e2xyz id */
-#define PAR_ROWS 12               /* p0xyz e1xyz e2xyz id_a dk id_b */
-#define SPH_ROWS 6                /* cxyz r tolbase id */
-#define LEAF_KIND_SHIFT 29        /* leaf code: kind << 29 | (packets - 1) << 26 | offset */
-#define LEAF_OFFSET_BITS 26       /* offset in units of 2 W floats (every packet has an even row count) */
+/* ---- device layout: kernels/layout/bvh.py, through the generated bvh_layout.h -- */
+#include "bvh_layout.h"
+#define WIDE BVH_WIDE
+#define NODE_FLOATS BVH_NODE_FLOATS
+#define CHILD_OFFSET BVH_CHILD_OFFSET
+#define EMPTY_REF ((int32_t)BVH_EMPTY_REF)
 #define LEAF_OFFSET_MAX ((1u << LEAF_OFFSET_BITS) - 1u)  /* kind 3 (all ones: EMPTY) is never made */
-#define KIND_TRI 0
-#define KIND_SPH 1
-#define KIND_PAR 2
+#define KIND_TRI LEAF_TRI
+#define KIND_SPH LEAF_SPH
+#define KIND_PAR LEAF_PAR
 #define MAX_BINS 32
 
 typedef struct {
@@ -358,30 +354,30 @@ static void write_lane(const Collapse *C, float *pk, int W, int l, int32_t prim)
         const float *s = C->sph + (int64_t)prim * 4;
         float r = fabsf(s[3]);
         float m = fmaxf(fabsf(s[0]), fmaxf(fabsf(s[1]), fabsf(s[2])));
-        for (int a = 0; a < 3; a++) pk[a * W + l] = s[a];
-        pk[3 * W + l] = r;
-        pk[4 * W + l] = r * (r + m);
-        pk[5 * W + l] = as_f32(prim);
+        for (int a = 0; a < 3; a++) pk[(SPH_C_X_ROW + a) * W + l] = s[a];
+        pk[SPH_RADIUS_ROW * W + l] = r;
+        pk[SPH_TOLBASE_ROW * W + l] = r * (r + m);
+        pk[SPH_ID_ROW * W + l] = as_f32(prim);
     } else if (prim >= 0) {
         const float *v = C->tris + (int64_t)prim * 9;
         for (int a = 0; a < 3; a++) {
-            pk[(0 + a) * W + l] = v[a];
-            pk[(3 + a) * W + l] = v[3 + a] - v[a];
-            pk[(6 + a) * W + l] = v[6 + a] - v[a];
+            pk[(TRI_V0_X_ROW + a) * W + l] = v[a];
+            pk[(TRI_E1_X_ROW + a) * W + l] = v[3 + a] - v[a];
+            pk[(TRI_E2_X_ROW + a) * W + l] = v[6 + a] - v[a];
         }
-        pk[9 * W + l] = as_f32(prim);
+        pk[TRI_ID_ROW * W + l] = as_f32(prim);
     } else {
         const int64_t q = ~(int64_t)prim;
         const int32_t ia = C->pairs[2 * q], ib = C->pairs[2 * q + 1];
         const float *a = C->tris + (int64_t)ia * 9, *b = C->tris + (int64_t)ib * 9;
         for (int k = 0; k < 3; k++) {
-            pk[(0 + k) * W + l] = a[k];
-            pk[(3 + k) * W + l] = a[3 + k] - a[k]; /* e1 = p1 - p0, as triangle a's */
-            pk[(6 + k) * W + l] = b[6 + k] - b[k]; /* e2 = p3 - p0, as triangle b's */
+            pk[(PAR_P0_X_ROW + k) * W + l] = a[k];
+            pk[(PAR_E1_X_ROW + k) * W + l] = a[3 + k] - a[k]; /* e1 = p1 - p0, as triangle a's */
+            pk[(PAR_E2_X_ROW + k) * W + l] = b[6 + k] - b[k]; /* e2 = p3 - p0, as triangle b's */
         }
-        pk[9 * W + l] = as_f32(ia);
-        pk[10 * W + l] = closure_slack(a, b);
-        pk[11 * W + l] = as_f32(ib);
+        pk[PAR_IDA_ROW * W + l] = as_f32(ia);
+        pk[PAR_DK_ROW * W + l] = closure_slack(a, b);
+        pk[PAR_IDB_ROW * W + l] = as_f32(ib);
     }
 }
 
@@ -392,7 +388,7 @@ static int32_t emit_leaf(Collapse *C, const Node2 *leaf) {
     if (is_mixed(leaf->count, leaf->npar)) { C->error = 2; return EMPTY_REF; }
     const int rows = kind == KIND_TRI ? TRI_ROWS : (kind == KIND_PAR ? PAR_ROWS : SPH_ROWS);
     int64_t npk = (leaf->count + W - 1) / W;
-    if (npk > 8) { C->error = 2; return EMPTY_REF; }
+    if (npk > LEAF_MAX_PACKETS) { C->error = 2; return EMPTY_REF; }
     if (C->prims->n % (2 * W)) { C->error = 3; return EMPTY_REF; }
     int64_t unit = C->prims->n / (2 * W);
     if ((uint64_t)unit > LEAF_OFFSET_MAX) { C->error = 4; return EMPTY_REF; }
@@ -409,7 +405,7 @@ static int32_t emit_leaf(Collapse *C, const Node2 *leaf) {
     }
     C->leaves++;
     C->packets += npk;
-    uint32_t code = ((uint32_t)kind << LEAF_KIND_SHIFT) | ((uint32_t)(npk - 1) << LEAF_OFFSET_BITS) | (uint32_t)unit;
+    uint32_t code = ((uint32_t)kind << LEAF_KIND_SHIFT) | ((uint32_t)(npk - 1) << LEAF_PACKETS_SHIFT) | (uint32_t)unit;
     return ~(int32_t)code;
 }
 
@@ -472,13 +468,15 @@ static inline int dp_is_leaf(const Node2 *N, const Dp *dp, int32_t n) {
 
 /* Write one wide node: SoA float rows of the child boxes, then the child refs. */
 static void write_node(float *nd, const Box *boxes, const int32_t *refs, int nc) {
+    static const int lo_row[3] = {BVH_NODE_LO_X, BVH_NODE_LO_Y, BVH_NODE_LO_Z};
+    static const int hi_row[3] = {BVH_NODE_HI_X, BVH_NODE_HI_Y, BVH_NODE_HI_Z};
     for (int i = 0; i < WIDE; i++) {
         for (int a = 0; a < 3; a++) {
-            nd[(2 * a) * WIDE + i] = i < nc ? boxes[i].lo[a] : 1.0f; /* empty: inverted, and masked by its ref */
-            nd[(2 * a + 1) * WIDE + i] = i < nc ? boxes[i].hi[a] : -1.0f;
+            nd[lo_row[a] + i] = i < nc ? boxes[i].lo[a] : 1.0f; /* empty: inverted, and masked by its ref */
+            nd[hi_row[a] + i] = i < nc ? boxes[i].hi[a] : -1.0f;
         }
-        nd[CHILD_OFFSET + i] = as_f32(refs[i]);
-        nd[CHILD_OFFSET + WIDE + i] = 0.0f;
+        nd[BVH_NODE_CHILD + i] = as_f32(refs[i]);
+        nd[BVH_NODE_PAD + i] = 0.0f;
     }
 }
 

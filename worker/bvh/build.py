@@ -4,8 +4,9 @@ The work happens in the compiled helper ``worker.bvh._build`` (binned SAH in C,
 single-threaded; ~0.6 s for 1M triangles here). It builds a binned-SAH BVH2
 over the primitive boxes, collapses it into 8-wide nodes with the optimal SAH
 dynamic programme of Ylitie et al. 2017 (a third fewer nodes than greedily
-opening the largest child) and writes the two float32 buffers that
-``kernels/geometry/bvh_layout.cl`` describes:
+opening the largest child) and writes the two float32 buffers declared in
+``kernels/layout/bvh.py`` (the C helper compiles against its generated
+``bvh_layout.h``, the kernels against the program prelude):
 
 * ``nodes``: 64 floats (256 bytes) per wide node: the boxes of its 8 children
   as SoA rows ``lo.x, hi.x, lo.y, hi.y, lo.z, hi.z`` (8 floats each), then 8
@@ -37,14 +38,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from kernels.layout import bvh as layout
+
 from . import _build
 
-WIDE = _build.WIDE
-NODE_FLOATS = _build.NODE_FLOATS
-TRI_ROWS = _build.TRI_ROWS
-SPH_ROWS = _build.SPH_ROWS
-PAR_ROWS = _build.PAR_ROWS
-EMPTY_REF = _build.EMPTY_REF
+WIDE = layout.WIDE
+NODE_FLOATS = layout.NODE.words
+TRI_ROWS = len(layout.TRIANGLE.rows)
+SPH_ROWS = len(layout.SPHERE.rows)
+PAR_ROWS = len(layout.PARALLELOGRAM.rows)
+EMPTY_REF = layout.CONSTANTS["BVH_EMPTY_REF"]
+_KIND_SHIFT = layout.CONSTANTS["LEAF_KIND_SHIFT"]
+_PACKETS_SHIFT = layout.CONSTANTS["LEAF_PACKETS_SHIFT"]
+_OFFSET_BITS = layout.CONSTANTS["LEAF_OFFSET_BITS"]
+_MAX_PACKETS = layout.CONSTANTS["LEAF_MAX_PACKETS"]
 
 # Defaults chosen by bench/rays.py measurements (see the module docstring there).
 PACKET_WIDTH = 8
@@ -135,7 +142,18 @@ LEAF_TRI, LEAF_SPH, LEAF_PAR = 0, 1, 2
 def decode_leaf(ref: int) -> tuple[int, int, int]:
     """(kind, packets, offset in units of packet_width floats) of a leaf reference."""
     code = ~ref & 0x7FFFFFFF
-    return code >> 29, ((code >> 26) & 7) + 1, 2 * (code & ((1 << 26) - 1))
+    return code >> _KIND_SHIFT, ((code >> _PACKETS_SHIFT) & (_MAX_PACKETS - 1)) + 1, 2 * (code & ((1 << _OFFSET_BITS) - 1))
+
+
+ROW_TRI_V0, ROW_TRI_E1, ROW_TRI_E2, ROW_TRI_ID = (layout.TRIANGLE.row(r) for r in ("v0_x", "e1_x", "e2_x", "id"))
+ROW_PAR_P0, ROW_PAR_E1, ROW_PAR_E2 = (layout.PARALLELOGRAM.row(r) for r in ("p0_x", "e1_x", "e2_x"))
+ROW_PAR_IDA, ROW_PAR_DK, ROW_PAR_IDB = (layout.PARALLELOGRAM.row(r) for r in ("ida", "dk", "idb"))
+ROW_SPH_C, ROW_SPH_RADIUS, ROW_SPH_TOLBASE, ROW_SPH_ID = (layout.SPHERE.row(r) for r in ("c_x", "radius", "tolbase", "id"))
+
+
+def _put(rows: np.ndarray, first: int, xyz: np.ndarray) -> None:
+    """Rows first..first+2 of each packet: x, y, z of (k, 3, 1) values."""
+    rows[:, first : first + 3] = xyz
 
 
 def triangle_packets(triangles: np.ndarray, packet_width: int = PACKET_WIDTH) -> np.ndarray:
@@ -143,10 +161,10 @@ def triangle_packets(triangles: np.ndarray, packet_width: int = PACKET_WIDTH) ->
     builder writes packets: for testing the intersector on single triangles."""
     t = np.ascontiguousarray(triangles, np.float32).reshape(-1, 3, 3)
     rows = np.empty((len(t), TRI_ROWS, packet_width), np.float32)
-    rows[:, 0:3] = t[:, 0, :, None]
-    rows[:, 3:6] = (t[:, 1] - t[:, 0])[:, :, None]
-    rows[:, 6:9] = (t[:, 2] - t[:, 0])[:, :, None]
-    rows[:, 9] = np.arange(len(t), dtype=np.int32).view(np.float32)[:, None]
+    _put(rows, ROW_TRI_V0, t[:, 0, :, None])
+    _put(rows, ROW_TRI_E1, (t[:, 1] - t[:, 0])[:, :, None])
+    _put(rows, ROW_TRI_E2, (t[:, 2] - t[:, 0])[:, :, None])
+    rows[:, ROW_TRI_ID] = np.arange(len(t), dtype=np.int32).view(np.float32)[:, None]
     return rows.reshape(-1)
 
 
@@ -158,12 +176,12 @@ def parallelogram_packets(corners: np.ndarray, ids: np.ndarray | None = None, pa
     k = len(c)
     ids = np.stack([2 * np.arange(k), 2 * np.arange(k) + 1], 1) if ids is None else np.asarray(ids).reshape(-1, 2)
     rows = np.empty((k, PAR_ROWS, packet_width), np.float32)
-    rows[:, 0:3] = c[:, 0, :, None]
-    rows[:, 3:6] = (c[:, 1] - c[:, 0])[:, :, None]
-    rows[:, 6:9] = (c[:, 3] - c[:, 0])[:, :, None]
-    rows[:, 9] = ids[:, 0].astype(np.int32).view(np.float32)[:, None]
-    rows[:, 10] = closure_slack(c)[:, None]
-    rows[:, 11] = ids[:, 1].astype(np.int32).view(np.float32)[:, None]
+    _put(rows, ROW_PAR_P0, c[:, 0, :, None])
+    _put(rows, ROW_PAR_E1, (c[:, 1] - c[:, 0])[:, :, None])
+    _put(rows, ROW_PAR_E2, (c[:, 3] - c[:, 0])[:, :, None])
+    rows[:, ROW_PAR_IDA] = ids[:, 0].astype(np.int32).view(np.float32)[:, None]
+    rows[:, ROW_PAR_DK] = closure_slack(c)[:, None]
+    rows[:, ROW_PAR_IDB] = ids[:, 1].astype(np.int32).view(np.float32)[:, None]
     return rows.reshape(-1)
 
 
@@ -181,8 +199,8 @@ def sphere_packets(spheres: np.ndarray, packet_width: int = PACKET_WIDTH) -> np.
     s = np.ascontiguousarray(spheres, np.float32).reshape(-1, 4)
     r = np.abs(s[:, 3])
     rows = np.empty((len(s), SPH_ROWS, packet_width), np.float32)
-    rows[:, 0:3] = s[:, :3, None]
-    rows[:, 3] = r[:, None]
-    rows[:, 4] = (r * (r + np.abs(s[:, :3]).max(axis=1)))[:, None]
-    rows[:, 5] = np.arange(len(s), dtype=np.int32).view(np.float32)[:, None]
+    _put(rows, ROW_SPH_C, s[:, :3, None])
+    rows[:, ROW_SPH_RADIUS] = r[:, None]
+    rows[:, ROW_SPH_TOLBASE] = (r * (r + np.abs(s[:, :3]).max(axis=1)))[:, None]
+    rows[:, ROW_SPH_ID] = np.arange(len(s), dtype=np.int32).view(np.float32)[:, None]
     return rows.reshape(-1)

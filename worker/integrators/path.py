@@ -25,6 +25,7 @@ from service.scene.tiles import Tile
 
 from ..device import Device, KernelLauncher
 from ..film import SampleBuffers
+from .kernel_binding import N_TILE_ARGS, camera_args, tile_args
 
 SAMPLER_KIND = {"sobol": 0, "independent": 1}
 BUILD_OPTIONS = ("-cl-mad-enable",)
@@ -59,19 +60,12 @@ class PathTracer:
         integ = scene.integrator
         film = scene.film
         if n_prims is None:
-            n_prims = getattr(geometry_args, "n_primitives", None)  # worker.geometry.GeometryArgs
-        if n_prims is None:
-            n_prims = int(geometry_args[3]) + int(geometry_args[4])
+            n_prims = geometry_args.n_primitives  # worker.geometry.GeometryArgs
         self.packet_mode = int(n_prims <= PACKET_MAX_PRIMS if packet_mode is None else packet_mode)
         self.fixed_args = [
             *geometry_args,
             *scene_args,
-            camera["origin"],
-            camera["right"],
-            camera["up"],
-            camera["forward"],
-            np.int32(film.width),
-            np.int32(film.height),
+            *camera_args(camera, film),
         ]
         self.settings_args = [
             np.uint32(integ.seed),
@@ -81,7 +75,7 @@ class PathTracer:
             np.int32(ROUNDS),
             np.int32(self.packet_mode),
         ]
-        self.launcher = KernelLauncher(self.kernel, self.fixed_args, 6, self.settings_args)
+        self.launcher = KernelLauncher(self.kernel, self.fixed_args, N_TILE_ARGS, self.settings_args)
 
     def launch(self, tile: Tile, sample0: int, n_samples: int, out: SampleBuffers) -> None:
         n = tile.pixels * n_samples
@@ -93,7 +87,7 @@ class PathTracer:
         self.launcher.launch(
             self.device,
             n,
-            (tile.x0, tile.y0, tile.width, tile.height, sample0, n_samples),
+            tile_args(tile, sample0, n_samples),
             out.args,
             gsize,
             LOCAL_SIZE,

@@ -17,6 +17,7 @@ from service.scene.tiles import Tile
 from ..device import Device
 from ..film import SampleBuffers
 from ..photon_map import PHOTON_DTYPE, PhotonGrid, build_grid, radius_for_pass
+from .kernel_binding import camera_args, tile_args
 
 BUILD_OPTIONS = ("-cl-mad-enable",)
 MAX_NEAREST = 64  # PHOTON_MAX_NEAREST in photon_gather.cl
@@ -119,12 +120,7 @@ class PhotonGatherer:
         self.fixed_args = [
             *geometry_args,
             *scene_args,
-            camera["origin"],
-            camera["right"],
-            camera["up"],
-            camera["forward"],
-            np.int32(film.width),
-            np.int32(film.height),
+            *camera_args(camera, film),
         ]
         integ = scene.integrator
         self.r1 = integ.radius if integ.radius is not None else default_radius(bounds)
@@ -169,12 +165,7 @@ class PhotonGatherer:
             (self.device.global_size(n),),
             (self.device.local_size,),
             *self.fixed_args,
-            i32(tile.x0),
-            i32(tile.y0),
-            i32(tile.width),
-            i32(tile.height),
-            i32(s0),
-            i32(n_samples),
+            *(i32(v) for v in tile_args(tile, s0, n_samples)),
             np.uint32(integ.seed),
             i32(integ.max_depth),
             i32(integ.direct_lighting == "nee"),

@@ -28,6 +28,7 @@ from service.settings import get_settings
 from ..assets import AssetSource
 from ..device import Device, KernelLauncher
 from ..film import SampleBuffers
+from .kernel_binding import N_TILE_ARGS, camera_args, tile_args
 
 BUILD_OPTIONS = ("-cl-mad-enable",)
 
@@ -147,12 +148,7 @@ class VolumeCompositor:
         self.fixed_args = [
             *geometry_args,
             *scene_args,
-            camera["origin"],
-            camera["right"],
-            camera["up"],
-            camera["forward"],
-            i32(film.width),
-            i32(film.height),
+            *camera_args(camera, film),
         ]
         self.settings_args = [
             np.uint32(scene.integrator.seed),
@@ -179,10 +175,10 @@ class VolumeCompositor:
             i32(1 if skip_empty else 0),
             i32(1 if vol.shadows else 0),
         ]
-        self.launcher = KernelLauncher(self.kernel, self.fixed_args, 6, self.settings_args)
+        self.launcher = KernelLauncher(self.kernel, self.fixed_args, N_TILE_ARGS, self.settings_args)
 
     def launch(self, tile: Tile, sample0: int, n_samples: int, out: SampleBuffers) -> None:
         n = tile.pixels * n_samples
         if n > out.capacity:
             raise ValueError("sample pass larger than the sample buffers")
-        self.launcher.launch(self.device, n, (tile.x0, tile.y0, tile.width, tile.height, sample0, n_samples), out.args)
+        self.launcher.launch(self.device, n, tile_args(tile, sample0, n_samples), out.args)

@@ -1,6 +1,7 @@
 // Everything an integrator reads about the scene besides the intersection core:
 // per-primitive shading data, materials, emitters and the light list. Written
-// by worker/scene_compile.py; the layouts are documented there and here.
+// by worker/scene_compile.py; the records, flags and lane-table rows are declared
+// in kernels/layout/ (scene_records.py, materials.py, lights.py, lanes.py).
 //
 //   tri_verts   float4 x3 per triangle: world-space p0 p1 p2
 //   tri_normals float4 x3 per triangle: shading normals (w = 1) or none (w = 0)
@@ -24,17 +25,15 @@
 // material (the hit computes its (u, v))
 //
 // Lane-generic (core/lanes.cl): a Surface holds one hit or a packet's.
-#ifndef INTEGRATORS_SCENE_DATA_CL
-#define INTEGRATORS_SCENE_DATA_CL
+#ifndef SCENE_SCENE_DATA_CL
+#define SCENE_SCENE_DATA_CL
 
 #include "geometry/scene_intersect.cl"
 #include "core/lanes.cl"
 #include "bsdfs/bsdf.cl"
 #include "textures/texture_lookup.cl"
 
-#define PRIM_FLAG_EMIT_TWO_SIDED 1
-#define PRIM_FLAG_FLIPPED 2
-#define PRIM_FLAG_TEXTURED 4
+// PRIM_FLAG_*, the LT_* rows, LANE_TABLE_W and SCENE_DATA_PARAMS: kernels/layout/.
 
 typedef struct {
     __global const float4* tri_verts;
@@ -57,20 +56,6 @@ typedef struct {
     int n_materials;
 } SceneData;
 
-// Rows of the lane tables (LT_* in worker/scene_compile.py).
-#define LT_LIGHT_TYPE 0
-#define LT_LIGHT_INDEX 1
-#define LT_LIGHT_FLAGS 2
-#define LT_LIGHT_PMF 3
-#define LT_LIGHT_LE 4
-#define LT_LIGHT_AREA 7
-#define LT_LIGHT_P 8
-#define LT_LIGHT_E1 11
-#define LT_LIGHT_E2 14
-#define LT_LIGHT_N 17
-#define LT_ALIAS_KEEP 20
-#define LT_ALIAS_INDEX 21
-#define LT_MAT 22
 #define LT_ROW(sd, r) ((sd)->tables + (r) * LANE_TABLE_W)
 #ifdef SCENE_NO_LANE_TABLES   // tests: the gather paths on any scene
 #define LIGHT_TABLES(sd) 0
@@ -80,35 +65,30 @@ typedef struct {
 #define MATERIAL_TABLES(sd) ((sd)->n_materials <= LANE_TABLE_W)
 #endif
 
-#define SCENE_DATA_PARAMS                                                         \
-    __global const float4* restrict sd_tri_verts,                                \
-    __global const float4* restrict sd_tri_normals,                              \
-    __global const int4* restrict sd_tri_info,                                   \
-    __global const float4* restrict sd_spheres,                                  \
-    __global const int4* restrict sd_sphere_info,                                \
-    __global const float4* restrict sd_materials,                                \
-    __global const float4* restrict sd_emissions,                                \
-    __global const float4* restrict sd_lights,                                   \
-    __global const float2* restrict sd_light_table,                              \
-    __global const float4* restrict sd_tri_ng,                                   \
-    __global const float* restrict sd_tables,                                    \
-    __global const float* restrict sd_tri_uvs,                                   \
-    __global const float4* restrict sd_texels,                                   \
-    __global const float4* restrict sd_tex_info,                                 \
-    __global const float4* restrict sd_tex_levels,                               \
-    int sd_n_lights, int sd_env_light, int sd_n_materials
-
-#define SCENE_DATA_INIT(sd)                                                       \
-    SceneData sd;                                                                 \
-    sd.tri_verts = sd_tri_verts; sd.tri_normals = sd_tri_normals;                 \
-    sd.tri_info = sd_tri_info; sd.spheres = sd_spheres;                           \
-    sd.sphere_info = sd_sphere_info; sd.materials = sd_materials;                 \
-    sd.emissions = sd_emissions; sd.lights = sd_lights;                           \
-    sd.light_table = sd_light_table; sd.n_lights = sd_n_lights;                   \
-    sd.tri_ng = sd_tri_ng; sd.tables = sd_tables;                                 \
-    sd.tri_uvs = sd_tri_uvs; sd.texels = sd_texels; sd.tex_info = sd_tex_info;    \
-    sd.tex_levels = sd_tex_levels;                                                \
-    sd.env_light = sd_env_light; sd.n_materials = sd_n_materials
+// The scene data of a kernel's SCENE_DATA_PARAMS:
+//   SceneData sd = scene_data(SCENE_DATA_PARAMS_ARGS);
+inline SceneData scene_data(SCENE_DATA_PARAMS) {
+    SceneData sd;
+    sd.tri_verts = sd_tri_verts;
+    sd.tri_normals = sd_tri_normals;
+    sd.tri_info = sd_tri_info;
+    sd.spheres = sd_spheres;
+    sd.sphere_info = sd_sphere_info;
+    sd.materials = sd_materials;
+    sd.emissions = sd_emissions;
+    sd.lights = sd_lights;
+    sd.light_table = sd_light_table;
+    sd.tri_ng = sd_tri_ng;
+    sd.tables = sd_tables;
+    sd.tri_uvs = sd_tri_uvs;
+    sd.texels = sd_texels;
+    sd.tex_info = sd_tex_info;
+    sd.tex_levels = sd_tex_levels;
+    sd.n_lights = sd_n_lights;
+    sd.env_light = sd_env_light;
+    sd.n_materials = sd_n_materials;
+    return sd;
+}
 
 // A surface point seen by a ray.
 typedef struct {

@@ -1,0 +1,64 @@
+"""The BVH and its leaf packets: written by worker/bvh/_build.c, read by kernels/geometry/.
+
+* `NODE`: one 8-wide node, 256 bytes: the child boxes as SoA rows of 8 floats
+  (lo.x, hi.x, lo.y, hi.y, lo.z, hi.z: each hi row right after its lo row, at
+  an offset with bit 3 of the word index set, which the traversal's
+  ``row ^ 8`` relies on), 8 child references (int), 8 words of padding.
+* child reference: >= 0 an inner node's index; ``BVH_EMPTY_REF`` no child;
+  other negatives are leaves ``~code``, code = kind << LEAF_KIND_SHIFT |
+  (packets - 1) << LEAF_PACKETS_SHIFT | offset, the offset in units of
+  2 GEOM_PACKET_W floats into prims (every packet has an even number of rows),
+  kind one of `LEAF_KINDS` (kind 3, whose all-ones code is BVH_EMPTY_REF, is
+  never made). A leaf holds one kind, at most LEAF_MAX_PACKETS packets.
+* prims: packets of GEOM_PACKET_W primitives as SoA rows of GEOM_PACKET_W
+  floats (`TRIANGLE`, `PARALLELOGRAM`, `SPHERE`): e1 = v1 - v0, e2 = v2 - v0,
+  tolbase = r (r + |c|_inf), id the original index (int bits). A
+  parallelogram is the triangles ida = (p0, p1, p2) and idb = (p0, p2, p3),
+  e1 = p1 - p0, e2 = p3 - p0, dk its closure slack
+  (kernels/geometry/parallelogram_intersector.cl). Unused lanes repeat a
+  primitive of the same leaf.
+"""
+
+from __future__ import annotations
+
+from .records import Constants, Rows, packed
+
+WIDE = 8
+
+NODE = packed(
+    "BvhNode",
+    "BVH_NODE",
+    [
+        ("lo_x", "float", WIDE, "child boxes, one lane per child"),
+        ("hi_x", "float", WIDE),
+        ("lo_y", "float", WIDE),
+        ("hi_y", "float", WIDE),
+        ("lo_z", "float", WIDE),
+        ("hi_z", "float", WIDE),
+        ("child", "int", WIDE, "child references"),
+        ("pad", "uint", WIDE),
+    ],
+    doc="one 8-wide BVH node",
+)
+
+TRIANGLE = Rows("TRI", ("v0_x", "v0_y", "v0_z", "e1_x", "e1_y", "e1_z", "e2_x", "e2_y", "e2_z", "id"))
+PARALLELOGRAM = Rows("PAR", ("p0_x", "p0_y", "p0_z", "e1_x", "e1_y", "e1_z", "e2_x", "e2_y", "e2_z", "ida", "dk", "idb"))
+SPHERE = Rows("SPH", ("c_x", "c_y", "c_z", "radius", "tolbase", "id"))
+
+LEAF_KINDS = Constants({"LEAF_TRI": 0, "LEAF_SPH": 1, "LEAF_PAR": 2}, "the primitive kind of a leaf")
+
+CONSTANTS = Constants(
+    {
+        "BVH_WIDE": WIDE,
+        "BVH_NODE_FLOATS": NODE.words,
+        "BVH_CHILD_OFFSET": NODE.word("child"),
+        "BVH_EMPTY_REF": -(2**31),
+        "LEAF_KIND_SHIFT": 29,
+        "LEAF_PACKETS_SHIFT": 26,
+        "LEAF_OFFSET_BITS": 26,
+        "LEAF_MAX_PACKETS": 8,
+    },
+    "BVH node and leaf-code constants",
+)
+
+FAMILY = (NODE, TRIANGLE, PARALLELOGRAM, SPHERE, LEAF_KINDS, CONSTANTS)

@@ -1,0 +1,91 @@
+"""The argument lists that kernels share, bound by name on the host.
+
+Each `Params` emits ``#define {NAME}`` (the parameter declarations a kernel
+puts in its signature) and ``#define {NAME}_ARGS`` (the same names, to pass
+them on); the host builds its argument list with `Params.bind`, which takes
+the values by name and fails naming any that is missing or unknown.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    decl: str  # OpenCL type and qualifiers, e.g. "__global const float4* restrict"
+
+    @property
+    def is_buffer(self) -> bool:
+        return "*" in self.decl
+
+
+@dataclass(frozen=True)
+class Params:
+    macro: str
+    prefix: str  # of the kernel-side parameter names
+    params: tuple[Param, ...]
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.params)
+
+    def bind(self, values: dict) -> list:
+        """The values in parameter order."""
+        missing = [n for n in self.names if n not in values]
+        extra = [n for n in values if n not in self.names]
+        if missing or extra:
+            raise KeyError(f"{self.macro}: missing {missing}, unknown {extra}")
+        return [values[n] for n in self.names]
+
+    def opencl(self) -> str:
+        decls = ", ".join(f"{p.decl} {self.prefix}{p.name}" for p in self.params)
+        names = ", ".join(f"{self.prefix}{p.name}" for p in self.params)
+        return f"#define {self.macro} {decls}\n#define {self.macro}_ARGS {names}"
+
+
+def _buffers(decl: str, *names: str) -> tuple[Param, ...]:
+    return tuple(Param(n, f"__global const {decl}* restrict") for n in names)
+
+
+GEOMETRY_PARAMS = Params(
+    "GEOMETRY_PARAMS",
+    "geom_",
+    (*_buffers("float", "nodes", "prims"), Param("root", "int"), Param("n_triangles", "int"), Param("n_spheres", "int")),
+)
+
+SCENE_DATA_PARAMS = Params(
+    "SCENE_DATA_PARAMS",
+    "sd_",
+    (
+        *_buffers("float4", "tri_verts", "tri_normals"),
+        *_buffers("int4", "tri_info"),
+        *_buffers("float4", "spheres"),
+        *_buffers("int4", "sphere_info"),
+        *_buffers("float4", "materials", "emissions", "lights"),
+        *_buffers("float2", "light_table"),
+        *_buffers("float4", "tri_ng"),
+        *_buffers("float", "tables", "tri_uvs"),
+        *_buffers("float4", "texels", "tex_info", "tex_levels"),
+        Param("n_lights", "int"),
+        Param("env_light", "int"),
+        Param("n_materials", "int"),
+    ),
+)
+
+CAMERA_PARAMS = Params(
+    "CAMERA_PARAMS",
+    "",
+    (*(Param(f"cam_{v}", "float4") for v in ("origin", "right", "up", "forward")), Param("film_w", "int"), Param("film_h", "int")),
+)
+
+# the per-launch integers of a tile's sample pass (worker/device.py: KernelLauncher's varying ones)
+TILE_PARAMS = Params("TILE_PARAMS", "", tuple(Param(n, "int") for n in ("tile_x0", "tile_y0", "tile_w", "tile_h", "sample0", "n_samples")))
+
+FAMILY = (GEOMETRY_PARAMS, SCENE_DATA_PARAMS, CAMERA_PARAMS, TILE_PARAMS)
+
+
+def opencl() -> str:
+    """All the argument-list macros, and CAMERA_TILE_PARAMS: the camera's, then the tile's."""
+    return "\n".join([p.opencl() for p in FAMILY] + ["#define CAMERA_TILE_PARAMS CAMERA_PARAMS, TILE_PARAMS"])

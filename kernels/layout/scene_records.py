@@ -1,0 +1,23 @@
+"""Per-primitive shading records of kernels/scene/scene_data.cl (written by worker/scene_compile.py).
+
+`PRIM_INFO` (int4 per triangle and per sphere): material index, light index
+or -1, emission index or -1, `PRIM_FLAGS` bits. `SPHERE`: centre and radius.
+`TRI_UV`: the vertices' (u, v), then the (u, v) units per world unit,
+sqrt(uv area / area) (0 for a degenerate triangle), read only on primitives
+flagged textured.
+"""
+
+from __future__ import annotations
+
+from .records import Constants, packed
+
+PRIM_FLAGS = Constants(
+    {"PRIM_FLAG_EMIT_TWO_SIDED": 1, "PRIM_FLAG_FLIPPED": 2, "PRIM_FLAG_TEXTURED": 4},
+    "primitive flags: emission two-sided, normals flipped (spheres), textured material (the hit computes its (u, v))",
+)
+
+PRIM_INFO = packed("PrimInfo", "PRIM_INFO", [("material", "int", 1), ("light", "int", 1), ("emission", "int", 1), ("flags", "int", 1)])
+SPHERE = packed("SphereRecord", "SPHERE_REC", [("center", "float", 3), ("radius", "float", 1)])
+TRI_UV = packed("TriUvRecord", "TRI_UV", [("uv", "float", 6, "(u, v) of p0 p1 p2"), ("uv_per_world", "float", 1), ("pad", "float", 1)])
+
+FAMILY = (PRIM_FLAGS, PRIM_INFO, SPHERE, TRI_UV)

@@ -1,0 +1,176 @@
+"""The host ↔ device layout of kernels/layout/, checked against what the compilers see.
+
+Every record is compiled (OpenCL through the program prelude every kernel gets, C
+through the committed worker/bvh/bvh_layout.h) and its sizeof / offsetof compared with
+the Python declaration; a record whose fields are listed out of their declared order
+fails that comparison, and so does the C header. No .cl file restates a generated
+``#define``, the header is fresh, the compiled BVH builder agrees, and the contract
+holds no device codes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import shutil
+import subprocess
+from pathlib import Path
+from typing import get_args
+
+import numpy as np
+import pytest
+
+import kernels
+from kernels import layout
+from kernels.layout import bvh, kernel_args, lanes, lights, materials
+from kernels.layout.records import Field, LayoutError, Record
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _probe_source(records: list[Record], extra_structs: str = "") -> tuple[str, list[int]]:
+    """A kernel writing sizeof and each field's offsetof of every record, and the declared values."""
+    stores, expected = [], []
+    for r in records:
+        stores.append(f"out[{len(expected)}] = (int)sizeof({r.name});")
+        expected.append(r.size)
+        for f in r.fields:
+            stores.append(f"out[{len(expected)}] = (int)__builtin_offsetof({r.name}, {f.name});")
+            expected.append(f.offset)
+    body = "\n    ".join(stores)
+    return f"{extra_structs}\n__kernel void probe(__global int* out) {{\n    {body}\n}}\n", expected
+
+
+def _device_values(device, source: str, n: int) -> list[int]:
+    import pyopencl as cl
+
+    prog = device.program(kernels.source_from_text(source))
+    out = np.full(n, -1, np.int32)
+    buf = cl.Buffer(device.ctx, cl.mem_flags.WRITE_ONLY, out.nbytes)
+    cl.Kernel(prog, "probe")(device.queue, (1,), None, buf)
+    cl.enqueue_copy(device.queue, out, buf)
+    device.queue.finish()
+    return out.tolist()
+
+
+def _misordered(record: Record) -> Record:
+    """The record with its first two fields swapped in the list, offsets unchanged, renamed."""
+    f = list(record.fields)
+    f[0], f[1] = f[1], f[0]
+    return dataclasses.replace(record, name=f"Misordered{record.name}", fields=tuple(f))
+
+
+def test_every_record_is_checked():
+    names = {r.name for r in layout.records()}
+    assert {"BvhNode", "MaterialRecord", "LightRecord", "AliasEntry", "PrimInfo", "SphereRecord", "TriUvRecord"} <= names
+
+
+def test_opencl_structs_have_the_declared_sizes_and_offsets(device):
+    source, expected = _probe_source(layout.records())
+    assert _device_values(device, source, len(expected)) == expected
+
+
+@pytest.mark.parametrize("record", [bvh.NODE, materials.MATERIAL, lights.LIGHT], ids=lambda r: r.name)
+def test_a_wrong_field_order_fails_the_opencl_check(device, record):
+    wrong = _misordered(record)
+    source, expected = _probe_source([wrong], wrong.struct("opencl"))
+    assert _device_values(device, source, len(expected)) != expected
+
+
+def _c_compiles(header: str, tmp_path: Path) -> bool:
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.skip("no C compiler")
+    (tmp_path / "bvh_layout.h").write_text(header)
+    (tmp_path / "probe.c").write_text('#include "bvh_layout.h"\nint main(void) { return 0; }\n')
+    run = subprocess.run([cc, "-std=c99", "-fsyntax-only", str(tmp_path / "probe.c")], capture_output=True, text=True)
+    return run.returncode == 0
+
+
+def test_c_header_is_fresh_and_compiles(tmp_path):
+    header = (ROOT / layout.C_HEADER_PATH).read_text()
+    assert header == layout.c_header(), "worker/bvh/bvh_layout.h is stale: run python -m kernels.layout"
+    assert _c_compiles(header, tmp_path)  # its _Static_asserts hold
+
+
+def test_a_wrong_field_order_fails_the_c_header(tmp_path, monkeypatch):
+    monkeypatch.setattr(bvh, "FAMILY", (_misordered(bvh.NODE), *bvh.FAMILY[1:]))
+    assert not _c_compiles(layout.c_header(), tmp_path)
+
+
+def test_the_compiled_bvh_builder_agrees():
+    from worker.bvh import _build
+
+    assert _build.WIDE == bvh.WIDE
+    assert _build.NODE_FLOATS == bvh.NODE.words
+    assert _build.EMPTY_REF == bvh.CONSTANTS["BVH_EMPTY_REF"]
+    assert (_build.TRI_ROWS, _build.PAR_ROWS, _build.SPH_ROWS) == tuple(len(r.rows) for r in (bvh.TRIANGLE, bvh.PARALLELOGRAM, bvh.SPHERE))
+
+
+def test_the_traversal_row_trick_holds():
+    # bvh_traverse.cl reads a hi row as lo row ^ 8
+    for axis in "xyz":
+        lo, hi = bvh.NODE.word(f"lo_{axis}"), bvh.NODE.word(f"hi_{axis}")
+        assert hi == lo ^ 8 and lo % 16 == 0
+
+
+def test_no_kernel_source_restates_a_generated_define():
+    generated = set(re.findall(r"^#define (\w+)", layout.opencl_prelude(), re.M))
+    copies = []
+    for path in (ROOT / "kernels").rglob("*.cl"):
+        for name in re.findall(r"^\s*#\s*define\s+(\w+)", path.read_text(), re.M):
+            if name in generated:
+                copies.append(f"{path.relative_to(ROOT)}: {name}")
+    assert not copies
+
+
+def test_numpy_dtypes_follow_the_declaration():
+    for r in layout.records():
+        dt = np.dtype(r.numpy_dtype())
+        assert dt.itemsize == r.size
+        assert [dt.fields[f.name][1] for f in r.fields] == [f.offset for f in r.fields]
+
+
+def test_material_records_are_written_by_the_declaration():
+    from service.scene.materials import Dielectric
+    from worker.scene_compile import material_record
+
+    rec = material_record(Dielectric(ior=1.7, tint=(0.1, 0.2, 0.3))).reshape(-1)
+    m = materials.MATERIAL
+    assert rec[m.word("type")] == materials.CODES["MAT_DIELECTRIC"]
+    assert rec[m.word("p0")] == np.float32(1.7)
+    assert rec[m.word("c0") : m.word("c0") + 3].tolist() == pytest.approx([0.1, 0.2, 0.3])
+
+
+def test_every_contract_material_has_one_device_code():
+    from service.scene.materials import Material
+
+    types = {get_args(m.model_fields["type"].annotation)[0] for m in get_args(get_args(Material)[0])}
+    assert types == set(materials.MATERIAL_CODES)
+    assert len(set(materials.MATERIAL_CODES.values())) == len(types)
+
+
+def test_the_contract_holds_no_device_codes():
+    text = "\n".join(p.read_text() for p in (ROOT / "service" / "scene").rglob("*.py"))
+    assert "MATERIAL_CODES" not in text and "kernels.layout" not in text
+
+
+def test_lane_table_rows_cover_the_records():
+    rows = lanes.ROWS
+    assert rows["LANE_TABLE_ROWS"] - rows["LT_MAT"] == 13  # type, flags, p0, p1, c0, c1, c2
+    assert rows["LT_ALIAS_KEEP"] - rows["LT_LIGHT_TYPE"] == 20
+
+
+def test_overlapping_fields_are_refused():
+    with pytest.raises(LayoutError, match="overlap"):
+        Record("Bad", "BAD", 8, (Field("a", "float", 0, 2), Field("b", "float", 4)))
+
+
+def test_arguments_are_bound_by_name():
+    names = kernel_args.GEOMETRY_PARAMS.names
+    values = {n: i for i, n in enumerate(reversed(names))}
+    assert kernel_args.GEOMETRY_PARAMS.bind(values) == [values[n] for n in names]
+    with pytest.raises(KeyError, match="missing \\['root'\\]"):
+        kernel_args.GEOMETRY_PARAMS.bind({n: 0 for n in names if n != "root"})
+    with pytest.raises(KeyError, match="unknown \\['roots'\\]"):
+        kernel_args.GEOMETRY_PARAMS.bind({**values, "roots": 0})

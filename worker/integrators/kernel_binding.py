@@ -1,0 +1,23 @@
+"""The argument values of the shared kernel argument lists (kernels/layout/kernel_args.py),
+bound by name: the camera and film size, and a tile's sample pass."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from kernels.layout.kernel_args import CAMERA_PARAMS, TILE_PARAMS
+
+N_TILE_ARGS = len(TILE_PARAMS.params)
+
+
+def camera_args(camera: dict, film) -> list:
+    """CAMERA_PARAMS of worker.scene_compile.camera_vectors' ``camera`` and the film."""
+    values = {f"cam_{k}": camera[k] for k in ("origin", "right", "up", "forward")}
+    return CAMERA_PARAMS.bind({**values, "film_w": np.int32(film.width), "film_h": np.int32(film.height)})
+
+
+def tile_args(tile, sample0: int, n_samples: int) -> list:
+    """TILE_PARAMS of a sample pass of ``n_samples`` per pixel from ``sample0`` over ``tile``."""
+    return TILE_PARAMS.bind(
+        {"tile_x0": tile.x0, "tile_y0": tile.y0, "tile_w": tile.width, "tile_h": tile.height, "sample0": sample0, "n_samples": n_samples}
+    )
