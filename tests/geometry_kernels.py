@@ -20,7 +20,7 @@ PAIR_KERNELS = r"""
 // closest (t, u, v, prim) and any-hit flag, plus the raw unnormalised barycentrics of
 // lane 0 (after making det positive) and the tolerance (parallelograms: prim is the
 // triangle id 2j or 2j + 1 of the half that was hit)
-#define EDGE_PAIRS_KERNEL(kind, ROWS, BODY)                                                                      \
+#define EDGE_PAIRS_KERNEL(kind, ROWS)                                                                      \
 __kernel void kind##_pairs(__global const float* restrict packets, int n_prim,                                  \
                            __global const float4* restrict org, __global const float4* restrict dir, int n_rays,\
                            __global float4* restrict out, __global int* restrict any_out,                       \
@@ -37,12 +37,12 @@ __kernel void kind##_pairs(__global const float* restrict packets, int n_prim,  
     const bool hit = kind##_packet_closest(pk, o, d, dsc, &t, &u, &v, &prim);                                   \
     out[gid] = hit ? (float4)(t, u, v, as_float(prim)) : (float4)(-1.0f, 0.0f, 0.0f, as_float(-1));             \
     any_out[gid] = kind##_packet_any(pk, o, d, dsc, tmax) ? 1 : 0;                                              \
-    BODY(pk, o, d, dsc)                                                                                         \
-    raw[gid] = (float4)(uu.s0, vv.s0, det.s0, tol.s0);                                                          \
+    const mt_pkHit h = kind##_packet_test(pk, o, d, dsc);                                                      \
+    raw[gid] = (float4)(h.uu.s0, h.vv.s0, h.det.s0, h.tol.s0);                                                  \
 }
 
-EDGE_PAIRS_KERNEL(tri, TRI_ROWS, TRI_PACKET_BODY)
-EDGE_PAIRS_KERNEL(par, PAR_ROWS, PAR_PACKET_BODY)
+EDGE_PAIRS_KERNEL(tri, TRI_ROWS)
+EDGE_PAIRS_KERNEL(par, PAR_ROWS)
 
 __kernel void sph_pairs(__global const float* restrict packets, int n_prim,
                         __global const float4* restrict org, __global const float4* restrict dir, int n_rays,

@@ -114,6 +114,11 @@ def test_the_traversal_row_trick_holds():
         assert hi == lo ^ 8 and lo % 16 == 0
 
 
+def test_parallelograms_start_with_the_triangle_rows():
+    # MOELLER_TRUMBORE_DEFINE reads both kinds of packet by the TRI_*_ROW rows
+    assert [r.replace("p0", "v0") for r in bvh.PARALLELOGRAM.rows[:9]] == list(bvh.TRIANGLE.rows[:9])
+
+
 def test_no_kernel_source_restates_a_generated_define():
     generated = set(re.findall(r"^#define (\w+)", layout.opencl_prelude(), re.M))
     copies = []

@@ -3,23 +3,9 @@
 // intersection core.
 // float32 throughout.
 //
-// nodes: BVH_NODE_FLOATS floats (256 bytes) per 8-wide node: child boxes as SoA
-//   rows [0] lo.x [8] hi.x [16] lo.y [24] hi.y [32] lo.z [40] hi.z (8 floats
-//   each), [48] 8 child references (int bits), [56] padding.
-// child reference: >= 0 inner node index; BVH_EMPTY_REF no child; other
-//   negatives are leaves ~code, code = kind << 29 | (packets - 1) << 26 | offset,
-//   offset in units of 2 GEOM_PACKET_W floats into prims (every packet has an even
-//   number of rows), kind 0 triangles, 1 spheres, 2 parallelograms (kind 3, whose
-//   all-ones code is BVH_EMPTY_REF, is never made). A leaf holds one kind.
-// prims: packets of GEOM_PACKET_W primitives as SoA rows of GEOM_PACKET_W floats:
-//   triangle:      v0.x v0.y v0.z e1.x e1.y e1.z e2.x e2.y e2.z id          (TRI_ROWS)
-//   parallelogram: p0.x p0.y p0.z e1.x e1.y e1.z e2.x e2.y e2.z ida dk idb (PAR_ROWS)
-//   sphere:        c.x c.y c.z radius tolbase id                            (SPH_ROWS)
-//   e1 = v1 - v0, e2 = v2 - v0, tolbase = r (r + |c|_inf), id = the original
-//   index (int bits). A parallelogram is the triangles ida = (p0, p1, p2) and
-//   idb = (p0, p2, p3), e1 = p1 - p0, e2 = p3 - p0, dk its closure slack
-//   (geometry/parallelogram_intersector.cl). Triangles and parallelograms share
-//   one tree. Unused lanes repeat a primitive of the same leaf.
+// The layout itself (nodes, child references and leaf codes, the primitive packets'
+// rows) is declared in kernels/layout/bvh.py; its #defines and the BvhNode struct
+// come first in every program (kernels.layout.opencl_prelude).
 //
 // PERFORMANCE RULE (PoCL 3.0 from PyPI): OpenCL builtin functions (vload8,
 // select, min, max, fabs, any, dot, sqrt, ...) are NOT inlined there: each is

@@ -59,9 +59,9 @@ inline BvhRay bvh_ray(float3 o, float3 d) {
     r.ix = bvh_safe_inv(d.x);
     r.iy = bvh_safe_inv(d.y);
     r.iz = bvh_safe_inv(d.z);
-    r.nx = r.ix >= 0.0f ? 0 : 8;
-    r.ny = r.iy >= 0.0f ? 16 : 24;
-    r.nz = r.iz >= 0.0f ? 32 : 40;
+    r.nx = r.ix >= 0.0f ? BVH_NODE_LO_X : BVH_NODE_HI_X;  // the near plane row; the far one is row ^ 8
+    r.ny = r.iy >= 0.0f ? BVH_NODE_LO_Y : BVH_NODE_HI_Y;
+    r.nz = r.iz >= 0.0f ? BVH_NODE_LO_Z : BVH_NODE_HI_Z;
     r.dsc = __builtin_fabsf(d.x) + __builtin_fabsf(d.y) + __builtin_fabsf(d.z);
     r.a = d.x * d.x + d.y * d.y + d.z * d.z;
     r.inva = r.a > 0.0f ? 1.0f / r.a : 0.0f;
@@ -131,20 +131,22 @@ inline void bvh_prefetch(__global const float* restrict nodes, __global const fl
 // Ordered traversal. any == 0: closest hit with 0 < t < tmax; on a hit fills
 // *hit and returns true, on a miss *hit is untouched. any == 1: returns at the
 // first hit with 0 < t < tmax (hit unused). `any` is a constant at each call.
-// Any-hit test of a leaf's npk packets of one kind: returns true from the
-// enclosing traversal on the first hit with t < tmax (a macro so that both
-// traversals get the same straight-line code).
-#define BVH_LEAF_ANY_HIT(pk, npk, kind, R, tmax)                                      \
-    if ((kind) == LEAF_TRI) {                                                         \
-        for (int i = 0; i < (npk); ++i, (pk) += TRI_ROWS * GEOM_PACKET_W)             \
-            if (tri_packet_any((pk), (R).o, (R).d, (R).dsc, (tmax))) return true;     \
-    } else if ((kind) == LEAF_PAR) {                                                  \
-        for (int i = 0; i < (npk); ++i, (pk) += PAR_ROWS * GEOM_PACKET_W)             \
-            if (par_packet_any((pk), (R).o, (R).d, (R).dsc, (tmax))) return true;     \
-    } else {                                                                          \
-        for (int i = 0; i < (npk); ++i, (pk) += SPH_ROWS * GEOM_PACKET_W)             \
-            if (sph_packet_any((pk), (R).o, (R).d, (R).a, (R).inva, (tmax))) return true; \
+// Any-hit test of a leaf's npk packets of one kind: whether one is hit with t < tmax
+// (always inlined, so that both traversals get the same straight-line code).
+inline __attribute__((always_inline)) bool bvh_leaf_any_hit(__global const float* restrict pk, int npk, int kind,
+                                                            const BvhRay* R, float tmax) {
+    if (kind == LEAF_TRI) {
+        for (int i = 0; i < npk; ++i, pk += TRI_ROWS * GEOM_PACKET_W)
+            if (tri_packet_any(pk, R->o, R->d, R->dsc, tmax)) return true;
+    } else if (kind == LEAF_PAR) {
+        for (int i = 0; i < npk; ++i, pk += PAR_ROWS * GEOM_PACKET_W)
+            if (par_packet_any(pk, R->o, R->d, R->dsc, tmax)) return true;
+    } else {
+        for (int i = 0; i < npk; ++i, pk += SPH_ROWS * GEOM_PACKET_W)
+            if (sph_packet_any(pk, R->o, R->d, R->a, R->inva, tmax)) return true;
     }
+    return false;
+}
 
 inline bool bvh_trace(__global const float* restrict nodes, __global const float* restrict prims, int root,
                       float3 o, float3 d, float tmax, Hit* hit, const int any) {
@@ -223,7 +225,7 @@ inline bool bvh_trace(__global const float* restrict nodes, __global const float
             const int kind = LEAF_KIND(code);
             __global const float* restrict pk = LEAF_PRIMS(prims, code);
             if (any) {
-                BVH_LEAF_ANY_HIT(pk, npk, kind, R, tmax)
+                if (bvh_leaf_any_hit(pk, npk, kind, &R, tmax)) return true;
             } else if (kind == LEAF_TRI) {
                 for (int i = 0; i < npk; ++i, pk += TRI_ROWS * GEOM_PACKET_W)
                     found |= tri_packet_closest(pk, R.o, R.d, R.dsc, &tcur, &hu, &hv, &prim);
@@ -325,7 +327,7 @@ inline bool bvh_occluded(__global const float* restrict nodes, __global const fl
             const int npk = LEAF_PACKETS(code);
             const int kind = LEAF_KIND(code);
             __global const float* restrict pk = LEAF_PRIMS(prims, code);
-            BVH_LEAF_ANY_HIT(pk, npk, kind, R, tmax)
+            if (bvh_leaf_any_hit(pk, npk, kind, &R, tmax)) return true;
         }
         if (sp == 0) return false;
         ref = st_ref[--sp];

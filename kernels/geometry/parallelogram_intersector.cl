@@ -33,22 +33,25 @@
 #include "geometry/bvh_layout.cl"
 #include "geometry/triangle_intersector_moeller.cl"
 
-// Packet rows (bvh_layout.cl): p0 xyz, e1 xyz, e2 xyz, id a, dk, id b.
-
-#define PAR_PACKET_BODY(pk, o, d, dsc)                                                   \
-    MT_PACKET_FRONT(pk, o, d)                                                             \
-    const PKF tolk = TRI_TOL * esc + PK_LOAD(pk, PAR_DK_ROW);                             \
-    const PKF tol = ((dsc) * tolk) * (pk_abs(sx) + pk_abs(sy) + pk_abs(sz) + esc);        \
-    const PKF dtol = det + tol;                                                           \
-    PKI ok = (uu >= -tol) & (vv >= -tol) & (uu <= dtol) & (vv <= dtol) &                  \
-             (det > ((dsc) * TRI_DET_EPS) * esc * esc) & (tt > 0.0f);
+// The test itself is mt_pk_par (geometry/triangle_intersector_moeller.cl), one text with
+// the packet traversal's (integrators/packet_trace.cl).
+inline mt_pkHit par_packet_test(__global const float* restrict pk, float3 o, float3 d, float dsc) {
+    const PKF esc = pk_edge_scales(pk);
+    const PKF tolk = TRI_TOL * esc + PK_LOAD(pk, PAR_DK_ROW);
+    return mt_pk_par(pk, 0, o.x, o.y, o.z, d.x, d.y, d.z, dsc, dsc * TRI_DET_EPS, esc, tolk);
+}
 
 // Closest hit among the packet's parallelograms with t < *t: updates *t, and *u, *v,
 // *prim as the hit triangle's (a or b).
 inline bool par_packet_closest(__global const float* restrict pk, float3 o, float3 d, float dsc,
                                float* t, float* u, float* v, int* prim) {
-    PAR_PACKET_BODY(pk, o, d, dsc)
-    MT_PACKET_NEAREST(*t)
+    const mt_pkHit h = par_packet_test(pk, o, d, dsc);
+    float best, inv;
+    int lane;
+    if (!mt_pk_nearest(&h, *t, &best, &lane, &inv)) return false;
+    PkLanes ul, vl;
+    ul.v = h.uu;
+    vl.v = h.vv;
     const float a = ul.a[lane], b = vl.a[lane];
     *t = best;
     if (b > a) {  // triangle b = (p0, p2, p3)
@@ -65,8 +68,8 @@ inline bool par_packet_closest(__global const float* restrict pk, float3 o, floa
 
 // Any parallelogram of the packet hit with 0 < t < tmax.
 inline bool par_packet_any(__global const float* restrict pk, float3 o, float3 d, float dsc, float tmax) {
-    PAR_PACKET_BODY(pk, o, d, dsc)
-    MT_PACKET_ANY(tmax)
+    const mt_pkHit h = par_packet_test(pk, o, d, dsc);
+    return mt_pk_any(&h, tmax);
 }
 
 typedef struct { float t, u, v; int prim; int found; } ParLeafHit;

@@ -24,37 +24,56 @@ inline PKF sph_sqrt(PKF x) {
     return l.v;
 }
 
-// Leaves `ok` and th (the hit distance of each lane; ok lanes have th > 0).
-#define SPH_PACKET_BODY(pk, o, d, a, inva)                                                 \
-    const PKF fx = (o).x - PK_LOAD(pk, 0);                                                \
-    const PKF fy = (o).y - PK_LOAD(pk, 1);                                                \
-    const PKF fz = (o).z - PK_LOAD(pk, 2);                                                \
-    const PKF rad = PK_LOAD(pk, 3);                                                       \
-    const PKF rr = rad * rad;                                                             \
-    const PKF b = fx * (d).x + fy * (d).y + fz * (d).z;                                   \
-    const PKF k = b * (inva);                                                             \
-    const PKF lx = fx - k * (d).x, ly = fy - k * (d).y, lz = fz - k * (d).z;              \
-    const PKF disc = (a) * (rr - (lx * lx + ly * ly + lz * lz));                          \
-    PKI ok = disc >= 0.0f;                                                                \
-    if (!pk_any(ok)) return false;                                                        \
-    const PKF ff = fx * fx + fy * fy + fz * fz;                                           \
-    const PKF c0 = ff - rr;                                                               \
-    const PKF tol = SPH_TOL * (ff + PK_LOAD(pk, 4));                                      \
-    const PKF sq = sph_sqrt(disc);                                                        \
-    const PKI inward = b < 0.0f;                                                          \
-    const PKF q = inward ? sq - b : -(b + sq);                                            \
-    const PKF t0 = c0 / (q == 0.0f ? (PKF)(1.0f) : q);                                    \
-    const PKF t1 = q * (inva);                                                            \
-    /* outside: the near root; on the surface or inside, moving inward: q / a (far);  */  \
-    /* inside moving outward: c0 / q (far); on the surface moving outward: none       */  \
-    const PKF th = c0 > tol ? GEOM_MIN(t0, t1) : (inward ? t1 : (c0 < -tol ? t0 : (PKF)(-1.0f))); \
-    ok &= th > 0.0f;
+// One text of the test for both ways it runs (as geometry/triangle_intersector_moeller.cl):
+// SPHERE_TEST_DEFINE(P, PT, RT, VF, VI, LOAD, SQRT, MIN) defines type P##Quadratic and
+// P##_quadratic (ok: the lanes whose line meets the sphere), P##_root (the hit distance,
+// > 0 where the ray hits); PT, RT, VF, VI, LOAD as there, SQRT a square root of the
+// non-negative part, MIN the lane minimum. The per-ray traversal tests the
+// quadratic's lanes before it takes a root.
+#define SPHERE_TEST_DEFINE(P, PT, RT, VF, VI, LOAD, SQRT, MIN)                                              \
+typedef struct { VF fx, fy, fz, b, disc; VI ok; } P##Quadratic;                                             \
+inline P##Quadratic P##_quadratic(__global const float* restrict pk, int k, RT ox, RT oy, RT oz,             \
+                                  RT dx, RT dy, RT dz, RT a, RT inva) {                                     \
+    P##Quadratic q;                                                                                         \
+    q.fx = ox - LOAD(pk, k, SPH_C_X_ROW);                                                                   \
+    q.fy = oy - LOAD(pk, k, SPH_C_Y_ROW);                                                                   \
+    q.fz = oz - LOAD(pk, k, SPH_C_Z_ROW);                                                                   \
+    const PT rad = LOAD(pk, k, SPH_RADIUS_ROW);                                                             \
+    const PT rr = rad * rad;                                                                                \
+    q.b = q.fx * dx + q.fy * dy + q.fz * dz;                                                                \
+    const VF kk = q.b * inva;                                                                               \
+    const VF lx = q.fx - kk * dx, ly = q.fy - kk * dy, lz = q.fz - kk * dz;                                 \
+    q.disc = a * (rr - (lx * lx + ly * ly + lz * lz));                                                      \
+    q.ok = q.disc >= 0.0f;                                                                                  \
+    return q;                                                                                               \
+}                                                                                                           \
+/* outside: the near root; on the surface or inside, moving inward: q / a (far);   */                       \
+/* inside moving outward: c0 / q (far); on the surface moving outward: none (-1)   */                       \
+inline VF P##_root(__global const float* restrict pk, int k, const P##Quadratic* q, RT inva) {              \
+    const PT rad = LOAD(pk, k, SPH_RADIUS_ROW);                                                             \
+    const PT rr = rad * rad;                                                                                \
+    const VF ff = q->fx * q->fx + q->fy * q->fy + q->fz * q->fz;                                            \
+    const VF c0 = ff - rr;                                                                                  \
+    const VF tol = SPH_TOL * (ff + LOAD(pk, k, SPH_TOLBASE_ROW));                                           \
+    const VF sq = SQRT(q->disc);                                                                            \
+    const VI inward = q->b < 0.0f;                                                                          \
+    const VF qq = inward ? sq - q->b : -(q->b + sq);                                                        \
+    const VF t0 = c0 / (qq == 0.0f ? (VF)(1.0f) : qq);                                                      \
+    const VF t1 = qq * inva;                                                                                \
+    return c0 > tol ? MIN(t0, t1) : (inward ? t1 : (c0 < -tol ? t0 : (VF)(-1.0f)));                         \
+}
+
+// The per-ray instance: the packet's spheres in the lanes (k unused).
+#define SPH_PK_LOAD(pk, k, row) PK_LOAD(pk, row)
+SPHERE_TEST_DEFINE(sph_pk, PKF, float, PKF, PKI, SPH_PK_LOAD, sph_sqrt, GEOM_MIN)
 
 // Closest sphere of the packet with t < *t: updates *t and *prim (-(index + 1)).
 inline bool sph_packet_closest(__global const float* restrict pk, float3 o, float3 d, float a, float inva,
                                float* t, int* prim) {
-    SPH_PACKET_BODY(pk, o, d, a, inva)
-    ok &= th < (PKF)(*t);
+    const sph_pkQuadratic q = sph_pk_quadratic(pk, 0, o.x, o.y, o.z, d.x, d.y, d.z, a, inva);
+    if (!pk_any(q.ok)) return false;
+    const PKF th = sph_pk_root(pk, 0, &q, inva);
+    const PKI ok = q.ok & (th > 0.0f) & (th < (PKF)(*t));
     if (!pk_any(ok)) return false;
     PkLanes tm;
     tm.v = ok ? th : (PKF)(RAY_TMAX_F);
@@ -68,8 +87,10 @@ inline bool sph_packet_closest(__global const float* restrict pk, float3 o, floa
 }
 
 inline bool sph_packet_any(__global const float* restrict pk, float3 o, float3 d, float a, float inva, float tmax) {
-    SPH_PACKET_BODY(pk, o, d, a, inva)
-    return pk_any(ok & (th < (PKF)(tmax)));
+    const sph_pkQuadratic q = sph_pk_quadratic(pk, 0, o.x, o.y, o.z, d.x, d.y, d.z, a, inva);
+    if (!pk_any(q.ok)) return false;
+    const PKF th = sph_pk_root(pk, 0, &q, inva);
+    return pk_any(q.ok & (th > 0.0f) & (th < (PKF)(tmax)));
 }
 
 #endif

@@ -29,70 +29,119 @@
 #endif
 #define TRI_DET_EPS 1.5e-7f
 
-// Möller–Trumbore on rows p0, e1, e2 of a packet (triangles and parallelograms):
-// unnormalised barycentrics uu, vv and distance tt, made positive with det; esc,
-// the edges' size, scales the tolerances.
-#define MT_PACKET_FRONT(pk, o, d)                                                        \
-    const PKF e1x = PK_LOAD(pk, 3), e1y = PK_LOAD(pk, 4), e1z = PK_LOAD(pk, 5);         \
-    const PKF e2x = PK_LOAD(pk, 6), e2y = PK_LOAD(pk, 7), e2z = PK_LOAD(pk, 8);         \
-    const PKF px = (d).y * e2z - (d).z * e2y;                                             \
-    const PKF py = (d).z * e2x - (d).x * e2z;                                             \
-    const PKF pz = (d).x * e2y - (d).y * e2x;                                             \
-    PKF det = e1x * px + e1y * py + e1z * pz;                                             \
-    const PKF sx = (o).x - PK_LOAD(pk, 0);                                                \
-    const PKF sy = (o).y - PK_LOAD(pk, 1);                                                \
-    const PKF sz = (o).z - PK_LOAD(pk, 2);                                                \
-    PKF uu = sx * px + sy * py + sz * pz;                                                 \
-    const PKF qx = sy * e1z - sz * e1y;                                                   \
-    const PKF qy = sz * e1x - sx * e1z;                                                   \
-    const PKF qz = sx * e1y - sy * e1x;                                                   \
-    PKF vv = (d).x * qx + (d).y * qy + (d).z * qz;                                        \
-    PKF tt = e2x * qx + e2y * qy + e2z * qz;                                              \
-    const PKI sgn = PK_AS_I(det) & (PKI)(BVH_EMPTY_REF);                                  \
-    det = PK_AS_F(PK_AS_I(det) ^ sgn);                                                    \
-    uu = PK_AS_F(PK_AS_I(uu) ^ sgn);                                                      \
-    vv = PK_AS_F(PK_AS_I(vv) ^ sgn);                                                      \
-    tt = PK_AS_F(PK_AS_I(tt) ^ sgn);                                                      \
-    const PKF esc = pk_abs(e1x) + pk_abs(e1y) + pk_abs(e1z) + pk_abs(e2x) + pk_abs(e2y) + pk_abs(e2z);
+// One text of the arithmetic and the edge tests, for both ways the renderer runs them
+// (as Embree keeps its 1-ray and K-ray intersectors side by side):
+//   a packet of GEOM_PACKET_W triangles against one ray (the per-ray traversal,
+//     geometry/bvh_traverse.cl: instantiated below as mt_pk, lanes = triangles), and
+//   one triangle against a packet of LANES rays (the path tracer's packet traversal,
+//     integrators/packet_trace.cl instantiates mt_rays, lanes = rays).
+// MOELLER_TRUMBORE_DEFINE(P, PT, RT, VF, VI, LOAD, AS_I, AS_F, ABS) defines type P##Hit
+// and the functions P##_front, P##_tri and P##_par: PT is the type of a primitive's
+// values (LOAD(pk, k, row) reads row `row` of packet pk, lane or triangle k), RT the
+// type of a ray's, VF / VI the lane types of the results (AS_I / AS_F their bit casts,
+// ABS |x|). The rows are the triangle packet's (TRI_*_ROW); a parallelogram packet
+// starts with the same nine (kernels/layout/bvh.py).
+#define MOELLER_TRUMBORE_DEFINE(P, PT, RT, VF, VI, LOAD, AS_I, AS_F, ABS)                                  \
+typedef struct { VF det, uu, vv, tt, tol; VI ok; } P##Hit;                                                  \
+/* Möller–Trumbore on rows p0, e1, e2: unnormalised barycentrics uu, vv and distance tt,   */               \
+/* made positive with det; tol = tscale (|s|_1 + esc), esc the edges' size |e1|_1 + |e2|_1. */              \
+inline P##Hit P##_front(__global const float* restrict pk, int k, RT ox, RT oy, RT oz, RT dx, RT dy, RT dz,  \
+                        PT esc, VF tscale) {                                                                \
+    const PT e1x = LOAD(pk, k, TRI_E1_X_ROW), e1y = LOAD(pk, k, TRI_E1_Y_ROW), e1z = LOAD(pk, k, TRI_E1_Z_ROW); \
+    const PT e2x = LOAD(pk, k, TRI_E2_X_ROW), e2y = LOAD(pk, k, TRI_E2_Y_ROW), e2z = LOAD(pk, k, TRI_E2_Z_ROW); \
+    const VF px = dy * e2z - dz * e2y;                                                                      \
+    const VF py = dz * e2x - dx * e2z;                                                                      \
+    const VF pz = dx * e2y - dy * e2x;                                                                      \
+    const VF det = e1x * px + e1y * py + e1z * pz;                                                          \
+    const VF sx = ox - LOAD(pk, k, TRI_V0_X_ROW);                                                           \
+    const VF sy = oy - LOAD(pk, k, TRI_V0_Y_ROW);                                                           \
+    const VF sz = oz - LOAD(pk, k, TRI_V0_Z_ROW);                                                           \
+    const VF uu = sx * px + sy * py + sz * pz;                                                              \
+    const VF qx = sy * e1z - sz * e1y;                                                                      \
+    const VF qy = sz * e1x - sx * e1z;                                                                      \
+    const VF qz = sx * e1y - sy * e1x;                                                                      \
+    const VF vv = dx * qx + dy * qy + dz * qz;                                                              \
+    const VF tt = e2x * qx + e2y * qy + e2z * qz;                                                           \
+    const VI sgn = AS_I(det) & (VI)(BVH_EMPTY_REF);                                                         \
+    P##Hit h;                                                                                               \
+    h.det = AS_F(AS_I(det) ^ sgn);                                                                          \
+    h.uu = AS_F(AS_I(uu) ^ sgn);                                                                            \
+    h.vv = AS_F(AS_I(vv) ^ sgn);                                                                            \
+    h.tt = AS_F(AS_I(tt) ^ sgn);                                                                            \
+    h.tol = tscale * (ABS(sx) + ABS(sy) + ABS(sz) + esc);                                                   \
+    return h;                                                                                               \
+}                                                                                                           \
+/* Triangle k: ok where the ray hits it at some t = tt / det > 0. dtol = |d|_1 TRI_TOL, */                  \
+/* ddet = |d|_1 TRI_DET_EPS. */                                                                             \
+inline P##Hit P##_tri(__global const float* restrict pk, int k, RT ox, RT oy, RT oz, RT dx, RT dy, RT dz,    \
+                      RT dtol, RT ddet, PT esc) {                                                           \
+    P##Hit h = P##_front(pk, k, ox, oy, oz, dx, dy, dz, esc, dtol * esc);                                   \
+    h.ok = (h.uu >= -h.tol) & (h.vv >= -h.tol) & (h.uu + h.vv <= h.det + h.tol) &                           \
+           (h.det > (ddet * esc) * esc) & (h.tt > 0.0f);                                                    \
+    return h;                                                                                               \
+}                                                                                                           \
+/* Parallelogram k (geometry/parallelogram_intersector.cl): 0 <= u, v <= 1 with       */                    \
+/* tol = |d|_1 tolk (|s|_1 + esc), tolk = TRI_TOL esc + dk; dsc = |d|_1.               */                    \
+inline P##Hit P##_par(__global const float* restrict pk, int k, RT ox, RT oy, RT oz, RT dx, RT dy, RT dz,    \
+                      RT dsc, RT ddet, PT esc, PT tolk) {                                                   \
+    P##Hit h = P##_front(pk, k, ox, oy, oz, dx, dy, dz, esc, dsc * tolk);                                   \
+    const VF dtl = h.det + h.tol;                                                                           \
+    h.ok = (h.uu >= -h.tol) & (h.vv >= -h.tol) & (h.uu <= dtl) & (h.vv <= dtl) &                            \
+           (h.det > (ddet * esc) * esc) & (h.tt > 0.0f);                                                    \
+    return h;                                                                                               \
+}
 
-// Shared front half: unnormalised barycentrics, det made positive, the edge
-// tests and t > 0. Leaves `ok` (lanes that hit at some t > 0), tt, uu, vv, det.
-#define TRI_PACKET_BODY(pk, o, d, dsc)                                                   \
-    MT_PACKET_FRONT(pk, o, d)                                                             \
-    const PKF tol = ((dsc) * TRI_TOL) * esc * (pk_abs(sx) + pk_abs(sy) + pk_abs(sz) + esc); \
-    PKI ok = (uu >= -tol) & (vv >= -tol) & (uu + vv <= det + tol) &                       \
-             (det > ((dsc) * TRI_DET_EPS) * esc * esc) & (tt > 0.0f);
+// |e1|_1 + |e2|_1 of the triangles (or parallelograms) of a packet, the scale of their tolerances.
+inline PKF pk_edge_scales(__global const float* restrict pk) {
+    return pk_abs(PK_LOAD(pk, TRI_E1_X_ROW)) + pk_abs(PK_LOAD(pk, TRI_E1_Y_ROW)) + pk_abs(PK_LOAD(pk, TRI_E1_Z_ROW)) +
+           pk_abs(PK_LOAD(pk, TRI_E2_X_ROW)) + pk_abs(PK_LOAD(pk, TRI_E2_Y_ROW)) + pk_abs(PK_LOAD(pk, TRI_E2_Z_ROW));
+}
 
-// After a packet body: returns false from the caller unless a lane hits with t < t_max;
-// else `best` is the nearest t, `lane` its lowest lane, ul / vl the lanes' unnormalised
-// barycentrics and `inv` 1 / det of that lane.
-#define MT_PACKET_NEAREST(t_max)                                                          \
-    if (!pk_any(ok)) return false;                                                        \
-    const PKF th = tt / (ok ? det : (PKF)(1.0f));                                         \
-    ok &= th < (PKF)(t_max);                                                              \
-    if (!pk_any(ok)) return false;                                                        \
-    PkLanes tm, ul, vl, dl;                                                               \
-    tm.v = ok ? th : (PKF)(RAY_TMAX_F);                                                   \
-    const float best = pk_hmin(tm.v);                                                     \
-    int lane = 0;                                                                         \
-    for (int i = GEOM_PACKET_W - 1; i >= 0; --i)                                          \
-        if (tm.a[i] == best) lane = i;                                                    \
-    ul.v = uu;                                                                            \
-    vl.v = vv;                                                                            \
-    dl.v = det;                                                                           \
-    const float inv = 1.0f / dl.a[lane];
+// The per-ray instance: the packet's triangles in the lanes (k unused).
+#define MT_PK_LOAD(pk, k, row) PK_LOAD(pk, row)
+MOELLER_TRUMBORE_DEFINE(mt_pk, PKF, float, PKF, PKI, MT_PK_LOAD, PK_AS_I, PK_AS_F, pk_abs)
 
-// After a packet body: whether any lane hits with 0 < t < t_max (returned from the caller).
-#define MT_PACKET_ANY(t_max)                                                              \
-    if (!pk_any(ok)) return false;                                                        \
-    const PKF th = tt / (ok ? det : (PKF)(1.0f));                                         \
-    return pk_any(ok & (th < (PKF)(t_max)));
+inline mt_pkHit tri_packet_test(__global const float* restrict pk, float3 o, float3 d, float dsc) {
+    return mt_pk_tri(pk, 0, o.x, o.y, o.z, d.x, d.y, d.z, dsc * TRI_TOL, dsc * TRI_DET_EPS, pk_edge_scales(pk));
+}
+
+// The nearest lane of h that hits with t < t_max: false if none; else *best its t,
+// *lane its lowest lane, *inv 1 / det there.
+inline bool mt_pk_nearest(const mt_pkHit* h, float t_max, float* best, int* lane, float* inv) {
+    PKI ok = h->ok;
+    if (!pk_any(ok)) return false;
+    const PKF th = h->tt / (ok ? h->det : (PKF)(1.0f));
+    ok &= th < (PKF)(t_max);
+    if (!pk_any(ok)) return false;
+    PkLanes tm, dl;
+    tm.v = ok ? th : (PKF)(RAY_TMAX_F);
+    *best = pk_hmin(tm.v);
+    int l = 0;
+    for (int i = GEOM_PACKET_W - 1; i >= 0; --i)
+        if (tm.a[i] == *best) l = i;
+    *lane = l;
+    dl.v = h->det;
+    *inv = 1.0f / dl.a[l];
+    return true;
+}
+
+// Whether any lane of h hits with 0 < t < t_max.
+inline bool mt_pk_any(const mt_pkHit* h, float t_max) {
+    if (!pk_any(h->ok)) return false;
+    const PKF th = h->tt / (h->ok ? h->det : (PKF)(1.0f));
+    return pk_any(h->ok & (th < (PKF)(t_max)));
+}
 
 // Closest hit among the packet's triangles with t < *t: updates *t, *u, *v, *prim.
 inline bool tri_packet_closest(__global const float* restrict pk, float3 o, float3 d, float dsc,
                                float* t, float* u, float* v, int* prim) {
-    TRI_PACKET_BODY(pk, o, d, dsc)
-    MT_PACKET_NEAREST(*t)
+    const mt_pkHit h = tri_packet_test(pk, o, d, dsc);
+    float best, inv;
+    int lane;
+    if (!mt_pk_nearest(&h, *t, &best, &lane, &inv)) return false;
+    PkLanes ul, vl;
+    ul.v = h.uu;
+    vl.v = h.vv;
     *t = best;
     *u = ul.a[lane] * inv;
     *v = vl.a[lane] * inv;
@@ -102,8 +151,8 @@ inline bool tri_packet_closest(__global const float* restrict pk, float3 o, floa
 
 // Any triangle of the packet hit with 0 < t < tmax.
 inline bool tri_packet_any(__global const float* restrict pk, float3 o, float3 d, float dsc, float tmax) {
-    TRI_PACKET_BODY(pk, o, d, dsc)
-    MT_PACKET_ANY(tmax)
+    const mt_pkHit h = tri_packet_test(pk, o, d, dsc);
+    return mt_pk_any(&h, tmax);
 }
 
 #endif

@@ -13,13 +13,13 @@
 //   per-lane          each ray through the geometry core's own traversal
 //                     (bvh_closest / bvh_occluded): for large scenes, where
 //                     incoherent rays of a packet share few nodes.
-// The triangle, parallelogram and sphere tests are the core's
-// (geometry/triangle_intersector_moeller.cl, geometry/parallelogram_intersector.cl,
-// geometry/sphere_intersector.cl) with the roles of the lanes swapped: the same
-// arithmetic per (ray, primitive) pair, so the same watertightness tolerance
-// (TRI_TOL, and the parallelograms' closure slack), the same triangle reported for
-// a parallelogram hit and the same "a ray leaving a sphere's surface does not hit
-// it" rule.
+// The triangle, parallelogram and sphere tests are the core's own text
+// (MOELLER_TRUMBORE_DEFINE in geometry/triangle_intersector_moeller.cl,
+// SPHERE_TEST_DEFINE in geometry/sphere_intersector.cl) instantiated with the roles
+// of the lanes swapped: the same arithmetic per (ray, primitive) pair, so the same
+// watertightness tolerance (TRI_TOL, and the parallelograms' closure slack), the
+// same triangle reported for a parallelogram hit and the same "a ray leaving a
+// sphere's surface does not hit it" rule.
 // A packet whose traversal stack would overflow (pathological trees) finishes
 // per lane. Vector lanes only (LANES > 1).
 #ifndef INTEGRATORS_PACKET_TRACE_CL
@@ -61,92 +61,36 @@ inline PacketRays packet_rays(lv3 o, lv3 d) {
 
 // Lanes that enter child c of node nb before tcur (tcur < 0: a lane that enters nothing).
 inline li pt_box(__global const float* restrict nb, int c, const PacketRays* R, lf tcur, lf* tn_out) {
-    const lf x0 = (nb[c] - R->o.x) * R->inv.x, x1 = (nb[8 + c] - R->o.x) * R->inv.x;
-    const lf y0 = (nb[16 + c] - R->o.y) * R->inv.y, y1 = (nb[24 + c] - R->o.y) * R->inv.y;
-    const lf z0 = (nb[32 + c] - R->o.z) * R->inv.z, z1 = (nb[40 + c] - R->o.z) * R->inv.z;
+    const lf x0 = (nb[BVH_NODE_LO_X + c] - R->o.x) * R->inv.x, x1 = (nb[BVH_NODE_HI_X + c] - R->o.x) * R->inv.x;
+    const lf y0 = (nb[BVH_NODE_LO_Y + c] - R->o.y) * R->inv.y, y1 = (nb[BVH_NODE_HI_Y + c] - R->o.y) * R->inv.y;
+    const lf z0 = (nb[BVH_NODE_LO_Z + c] - R->o.z) * R->inv.z, z1 = (nb[BVH_NODE_HI_Z + c] - R->o.z) * R->inv.z;
     const lf tn = lf_max(lf_max(lf_min(x0, x1), lf_min(y0, y1)), lf_max(lf_min(z0, z1), LF(0.0f)));
     const lf tf = lf_min(lf_min(lf_max(x0, x1), lf_max(y0, y1)), lf_min(lf_max(z0, z1), tcur));
     *tn_out = tn;
     return tn <= tf * BVH_BOX_EXPAND;
 }
 
-// The Moller-Trumbore arithmetic of triangle or parallelogram k of packet pk
-// against every ray: tt, det (made positive; t = tt / det), uu, vv, and s = o - v0.
-#define PT_MT(pk, k, R)                                                                           \
-    const float v0x = (pk)[0 * GEOM_PACKET_W + (k)], v0y = (pk)[1 * GEOM_PACKET_W + (k)];    \
-    const float v0z = (pk)[2 * GEOM_PACKET_W + (k)];                                        \
-    const float e1x = (pk)[3 * GEOM_PACKET_W + (k)], e1y = (pk)[4 * GEOM_PACKET_W + (k)];    \
-    const float e1z = (pk)[5 * GEOM_PACKET_W + (k)];                                        \
-    const float e2x = (pk)[6 * GEOM_PACKET_W + (k)], e2y = (pk)[7 * GEOM_PACKET_W + (k)];    \
-    const float e2z = (pk)[8 * GEOM_PACKET_W + (k)];                                        \
-    const lf px = (R)->d.y * e2z - (R)->d.z * e2y;                                          \
-    const lf py = (R)->d.z * e2x - (R)->d.x * e2z;                                          \
-    const lf pz = (R)->d.x * e2y - (R)->d.y * e2x;                                          \
-    lf det = e1x * px + e1y * py + e1z * pz;                                                \
-    const lf sx = (R)->o.x - v0x, sy = (R)->o.y - v0y, sz = (R)->o.z - v0z;                  \
-    lf uu = sx * px + sy * py + sz * pz;                                                    \
-    const lf qx = sy * e1z - sz * e1y;                                                      \
-    const lf qy = sz * e1x - sx * e1z;                                                      \
-    const lf qz = sx * e1y - sy * e1x;                                                      \
-    lf vv = (R)->d.x * qx + (R)->d.y * qy + (R)->d.z * qz;                                  \
-    lf tt = e2x * qx + e2y * qy + e2z * qz;                                                 \
-    const li sgn = lf_as_li(det) & LI(BVH_EMPTY_REF);                                       \
-    det = li_as_lf(lf_as_li(det) ^ sgn);                                                    \
-    uu = li_as_lf(lf_as_li(uu) ^ sgn);                                                      \
-    vv = li_as_lf(lf_as_li(vv) ^ sgn);                                                      \
-    tt = li_as_lf(lf_as_li(tt) ^ sgn);
+// The packet instances of the core's tests (one text: geometry/triangle_intersector_moeller.cl,
+// geometry/sphere_intersector.cl): primitive k of packet pk against every ray.
+#define PT_LOAD(pk, k, row) ((pk)[(row) * GEOM_PACKET_W + (k)])
+MOELLER_TRUMBORE_DEFINE(mt_rays, float, lf, lf, li, PT_LOAD, lf_as_li, li_as_lf, lf_abs)
+SPHERE_TEST_DEFINE(sph_rays, float, lf, lf, li, PT_LOAD, lf_safe_sqrt, lf_min)
 
-// The test of triangle k of packet pk against every ray: leaves ok (lanes that hit
-// at some t > 0), tt and det (t = tt / det), uu, vv.
-// escs: the packet's |e1|_1 + |e2|_1 per triangle (pt_edge_scales).
-#define PT_TRI(pk, k, R, escs)                                                                    \
-    PT_MT(pk, k, R)                                                                         \
-    const float esc = (escs).a[(k)];                                                         \
-    const lf tol = ((R)->dtol * esc) * (lf_abs(sx) + lf_abs(sy) + lf_abs(sz) + esc);         \
-    li ok = (uu >= -tol) & (vv >= -tol) & (uu + vv <= det + tol) &                          \
-            (det > ((R)->ddet * esc) * esc) & (tt > 0.0f);
-
-// The same for parallelogram k: edge tests 0 <= u, v <= 1 with the tolerance of
-// geometry/parallelogram_intersector.cl. tolks: TRI_TOL esc + dk per parallelogram.
-#define PT_PAR(pk, k, R, escs, tolks)                                                             \
-    PT_MT(pk, k, R)                                                                         \
-    const float esc = (escs).a[(k)];                                                         \
-    const lf tol = ((R)->dsc * (tolks).a[(k)]) * (lf_abs(sx) + lf_abs(sy) + lf_abs(sz) + esc); \
-    const lf dtl = det + tol;                                                               \
-    li ok = (uu >= -tol) & (vv >= -tol) & (uu <= dtl) & (vv <= dtl) &                       \
-            (det > ((R)->ddet * esc) * esc) & (tt > 0.0f);
-
-// |e1|_1 + |e2|_1 of the triangles of a packet, the scale of their tolerances.
-inline PkLanes pt_edge_scales(__global const float* restrict pk) {
-    PkLanes e;
-    e.v = pk_abs(PK_LOAD(pk, 3)) + pk_abs(PK_LOAD(pk, 4)) + pk_abs(PK_LOAD(pk, 5)) + pk_abs(PK_LOAD(pk, 6)) +
-          pk_abs(PK_LOAD(pk, 7)) + pk_abs(PK_LOAD(pk, 8));
-    return e;
+inline mt_raysHit pt_tri(__global const float* restrict pk, int k, const PacketRays* R, float esc) {
+    return mt_rays_tri(pk, k, R->o.x, R->o.y, R->o.z, R->d.x, R->d.y, R->d.z, R->dtol, R->ddet, esc);
 }
 
-// The robust sphere test (geometry/sphere_intersector.cl) of sphere k of packet
-// pk against every ray: leaves ok and th (the hit distance of ok lanes, > 0).
-#define PT_SPH(pk, k, R)                                                                    \
-    const float cx = (pk)[0 * GEOM_PACKET_W + (k)], cy = (pk)[1 * GEOM_PACKET_W + (k)];      \
-    const float cz = (pk)[2 * GEOM_PACKET_W + (k)], rad = (pk)[3 * GEOM_PACKET_W + (k)];     \
-    const float tolbase = (pk)[4 * GEOM_PACKET_W + (k)];                                    \
-    const float rr = rad * rad;                                                             \
-    const lf fx = (R)->o.x - cx, fy = (R)->o.y - cy, fz = (R)->o.z - cz;                     \
-    const lf b = fx * (R)->d.x + fy * (R)->d.y + fz * (R)->d.z;                              \
-    const lf kk = b * (R)->inva;                                                            \
-    const lf lx = fx - kk * (R)->d.x, ly = fy - kk * (R)->d.y, lz = fz - kk * (R)->d.z;      \
-    const lf disc = (R)->a * (rr - (lx * lx + ly * ly + lz * lz));                          \
-    li ok = disc >= 0.0f;                                                                   \
-    const lf ff = fx * fx + fy * fy + fz * fz;                                              \
-    const lf c0 = ff - rr;                                                                  \
-    const lf stol = SPH_TOL * (ff + tolbase);                                               \
-    const lf sq = lf_safe_sqrt(disc);                                                       \
-    const li inward = b < 0.0f;                                                             \
-    const lf q = inward ? sq - b : -(b + sq);                                               \
-    const lf t0 = c0 / (q == 0.0f ? LF(1.0f) : q);                                          \
-    const lf t1 = q * (R)->inva;                                                            \
-    const lf th = c0 > stol ? lf_min(t0, t1) : (inward ? t1 : (c0 < -stol ? t0 : LF(-1.0f))); \
-    ok &= th > 0.0f;
+// tolk: TRI_TOL esc + dk of the parallelogram
+inline mt_raysHit pt_par(__global const float* restrict pk, int k, const PacketRays* R, float esc, float tolk) {
+    return mt_rays_par(pk, k, R->o.x, R->o.y, R->o.z, R->d.x, R->d.y, R->d.z, R->dsc, R->ddet, esc, tolk);
+}
+
+// The hit distance of sphere k where a ray hits it (> 0), else <= 0.
+inline lf pt_sph(__global const float* restrict pk, int k, const PacketRays* R) {
+    const sph_raysQuadratic q = sph_rays_quadratic(pk, k, R->o.x, R->o.y, R->o.z, R->d.x, R->d.y, R->d.z, R->a, R->inva);
+    const lf th = sph_rays_root(pk, k, &q, R->inva);
+    return q.ok ? th : LF(-1.0f);
+}
 
 // Closest hits of the packet's rays with 0 < t < tcur (tcur < 0 in inactive
 // lanes). The best hit is kept as (tnum, tden, unum, vnum) with t = tnum / tden,
@@ -206,10 +150,13 @@ inline __attribute__((always_inline)) int packet_traverse(__global const float* 
                 li found = LI(0);
                 for (int p = 0; p < npk; ++p, pk += TRI_ROWS * GEOM_PACKET_W) {
                     __global const int* ids = (__global const int*)(pk + TRI_ID_ROW * GEOM_PACKET_W);
-                    const PkLanes escs = pt_edge_scales(pk);
+                    PkLanes escs;
+                    escs.v = pk_edge_scales(pk);
                     for (int k = 0; k < GEOM_PACKET_W; ++k) {
                         if (k > 0 && ids[k] == ids[k - 1]) break;   // padding repeats the last triangle
-                        PT_TRI(pk, k, R, escs)
+                        const mt_raysHit h = pt_tri(pk, k, R, escs.a[k]);
+                        li ok = h.ok;
+                        const lf tt = h.tt, det = h.det, uu = h.uu, vv = h.vv;
                         if (any) {
                             ok &= tt < tc * det;
                             hits |= ok;
@@ -235,12 +182,14 @@ inline __attribute__((always_inline)) int packet_traverse(__global const float* 
                 for (int p = 0; p < npk; ++p, pk += PAR_ROWS * GEOM_PACKET_W) {
                     __global const int* ida = (__global const int*)(pk + PAR_IDA_ROW * GEOM_PACKET_W);
                     __global const int* idb = (__global const int*)(pk + PAR_IDB_ROW * GEOM_PACKET_W);
-                    const PkLanes escs = pt_edge_scales(pk);
-                    PkLanes tolks;
+                    PkLanes escs, tolks;
+                    escs.v = pk_edge_scales(pk);
                     tolks.v = TRI_TOL * escs.v + PK_LOAD(pk, PAR_DK_ROW);
                     for (int k = 0; k < GEOM_PACKET_W; ++k) {
                         if (k > 0 && ida[k] == ida[k - 1]) break;   // padding repeats the last one
-                        PT_PAR(pk, k, R, escs, tolks)
+                        const mt_raysHit h = pt_par(pk, k, R, escs.a[k], tolks.a[k]);
+                        li ok = h.ok;
+                        const lf tt = h.tt, det = h.det, uu = h.uu, vv = h.vv;
                         if (any) {
                             ok &= tt < tc * det;
                             hits |= ok;
@@ -267,8 +216,8 @@ inline __attribute__((always_inline)) int packet_traverse(__global const float* 
                     __global const int* ids = (__global const int*)(pk + SPH_ID_ROW * GEOM_PACKET_W);
                     for (int k = 0; k < GEOM_PACKET_W; ++k) {
                         if (k > 0 && ids[k] == ids[k - 1]) break;
-                        PT_SPH(pk, k, R)
-                        ok &= th < tc;
+                        const lf th = pt_sph(pk, k, R);
+                        const li ok = (th > 0.0f) & (th < tc);
                         hits |= ok;
                         if (any) {
                             tc = ok ? LF(-1.0f) : tc;
