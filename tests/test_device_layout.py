@@ -179,3 +179,114 @@ def test_arguments_are_bound_by_name():
         kernel_args.GEOMETRY_PARAMS.bind({n: 0 for n in names if n != "root"})
     with pytest.raises(KeyError, match="unknown \\['roots'\\]"):
         kernel_args.GEOMETRY_PARAMS.bind({**values, "roots": 0})
+
+
+READ_BACK = r"""
+#define LANES 1
+#include "lights/light.cl"
+// what the kernels read from the records the host wrote: 8 floats per light, 13 per material
+__kernel void read_back(SCENE_DATA_PARAMS, __global float* lights_out, __global float* materials_out, __global float* env_out) {
+    SceneData sd = scene_data(SCENE_DATA_PARAMS_ARGS);
+    for (int i = 0; i < sd.n_lights; ++i) {
+        const LightHead h = light_head(&sd, i);
+        __global float* o = lights_out + 8 * i;
+        o[0] = (float)h.type; o[1] = (float)h.index; o[2] = (float)h.flags; o[3] = h.pmf;
+        o[4] = h.Le.x; o[5] = h.Le.y; o[6] = h.Le.z; o[7] = h.area;
+    }
+    for (int i = 0; i < sd.n_materials; ++i) {
+        const Material m = scene_material(&sd, i);
+        __global float* o = materials_out + 13 * i;
+        o[0] = (float)m.type; o[1] = (float)m.flags; o[2] = m.p0; o[3] = m.p1;
+        o[4] = m.c0.x; o[5] = m.c0.y; o[6] = m.c0.z; o[7] = m.c1.x; o[8] = m.c1.y; o[9] = m.c1.z;
+        o[10] = m.c2.x; o[11] = m.c2.y; o[12] = m.c2.z;
+    }
+    const float3 env = environment_radiance(&sd);
+    env_out[0] = env.x; env_out[1] = env.y; env_out[2] = env.z; env_out[3] = environment_pdf(&sd);
+}
+"""
+
+
+def _record_scene():
+    from service.scene import validate_scene
+    from tests.scenes import scene
+
+    return validate_scene(
+        scene(
+            [
+                {
+                    "type": "sphere",
+                    "center": [0, 0, 0],
+                    "radius": 0.4,
+                    "material": {"type": "dielectric", "ior": 1.33, "tint": [0.9, 0.8, 0.7]},
+                },
+                {
+                    "type": "sphere",
+                    "center": [1, 0, 0],
+                    "radius": 0.3,
+                    "material": {"type": "blinn_phong", "kd": [0.5, 0.2, 0.1], "ks": 0.3},
+                },
+                {"type": "sphere", "center": [0, 1, 0], "radius": 0.2, "material": {"type": "conductor", "tint": [0.5, 0.6, 0.7]}},
+                {"type": "sphere", "center": [0, 0, 1], "radius": 0.25, "emission": [3, 2, 1], "material": {"type": "mirror"}},
+                {"type": "rectangle", "emission": [6, 5, 4], "emission_two_sided": True, "transform": [{"translate": [0, 2, 0]}]},
+            ],
+            lights=[{"type": "point", "position": [1, 1, 2], "intensity": 2.0}, {"type": "environment", "radiance": 0.05}],
+        )
+    )
+
+
+def _read_back(device, tables: bool, light_dtype: np.dtype):
+    """(what the kernels read, what the host wrote by light_dtype) of _record_scene's lights,
+    materials and environment."""
+    import pyopencl as cl
+
+    from worker.scene_compile import compile_scene
+    from worker.scene_device import SceneBuffers
+
+    cs = compile_scene(_record_scene())
+    sb = SceneBuffers(device, cs)
+    prog = device.program(kernels.source_from_text(READ_BACK, "" if tables else "#define SCENE_NO_LANE_TABLES 1\n"))
+    n_l, n_m = cs.n_lights, len(cs.materials)
+    outs = [np.zeros(8 * n_l, np.float32), np.zeros(13 * n_m, np.float32), np.zeros(4, np.float32)]
+    bufs = [cl.Buffer(device.ctx, cl.mem_flags.WRITE_ONLY, o.nbytes) for o in outs]
+    cl.Kernel(prog, "read_back")(device.queue, (1,), None, *sb.kernel_args, *bufs)
+    for o, b in zip(outs, bufs, strict=True):
+        cl.enqueue_copy(device.queue, o, b)
+    device.queue.finish()
+    lt = cs.lights.reshape(n_l, -1).view(light_dtype)[:, 0]
+    want_l = np.column_stack([lt["type"], lt["index"], lt["flags"], lt["pmf"], lt["le"], lt["area"]])
+    mt = cs.materials.reshape(n_m, -1).view(np.dtype(materials.MATERIAL.numpy_dtype()))[:, 0]
+    want_m = np.column_stack([mt["type"], mt["flags"], mt["p0"], mt["p1"], mt["c0"], mt["c1"], mt["c2"]])
+    # the readers skip c1 / c2 of types that have none (kept 0)
+    no_c12 = ~np.isin(mt["type"], [materials.CODES["MAT_BLINN_PHONG"], materials.CODES["MAT_CONDUCTOR"]])
+    want_m[no_c12, 7:] = 0.0
+    assert n_l == 5 and set(lt["type"].astype(int)) == set(lights.TYPES.values.values())
+    assert set(mt["type"].astype(int)) == set(materials.MATERIAL_CODES.values())
+    env = lt[lt["type"] == lights.TYPES["LIGHT_ENVIRONMENT"]][0]
+    got = (outs[0].reshape(n_l, 8), outs[1].reshape(n_m, 13), outs[2])
+    want = (want_l, want_m, np.array([*env["le"], env["pmf"] / (4 * np.pi)], np.float32))
+    return got, want
+
+
+@pytest.mark.parametrize("tables", [True, False], ids=["lane tables", "records"])
+def test_kernels_read_back_what_the_host_wrote(device, tables):
+    """The host packs lights and materials by the declaration; the kernels' readers
+    (light_head, scene_material, environment_*) must see the same fields, from the
+    records and from the lane tables."""
+    got, want = _read_back(device, tables, np.dtype(lights.LIGHT.numpy_dtype()))
+    np.testing.assert_array_equal(got[0], want[0])
+    np.testing.assert_array_equal(got[1], want[1])
+    np.testing.assert_allclose(got[2], want[2], rtol=1e-6)
+
+
+def test_a_wrong_field_order_fails_the_read_back(device, monkeypatch):
+    """Flags and pmf swapped in the declaration (offsets and all, so every struct check
+    holds): the host writes by it, the kernels' record readers do not, and it shows."""
+    import worker.scene_compile as scene_compile
+
+    swapped = {"flags": 12, "pmf": 8}
+    wrong = dataclasses.replace(
+        lights.LIGHT, fields=tuple(dataclasses.replace(f, offset=swapped.get(f.name, f.offset)) for f in lights.LIGHT.fields)
+    )
+    monkeypatch.setattr(scene_compile, "LIGHT_DTYPE", np.dtype(wrong.numpy_dtype()))
+    got, want = _read_back(device, False, np.dtype(wrong.numpy_dtype()))
+    assert not np.array_equal(got[0], want[0])

@@ -39,6 +39,7 @@ MAT_FLAG_TWO_SIDED = materials.FLAGS["MAT_FLAG_TWO_SIDED"]
 MATERIAL_CODES = materials.MATERIAL_CODES
 MATERIAL_DTYPE = np.dtype(materials.MATERIAL.numpy_dtype())
 LIGHT_DTYPE = np.dtype(lights.LIGHT.numpy_dtype())
+_UV, _UV_PER_WORLD = scene_records.TRI_UV.word("uv"), scene_records.TRI_UV.word("uv_per_world")
 
 _BOX_QUADS = np.array(
     [
@@ -87,8 +88,8 @@ class CompiledScene:
     def tri_uv_records(self) -> np.ndarray:
         """(n, 8) float32 of kernels/scene/scene_data.cl: the vertices' (u, v), then the
         (u, v) units per world unit, sqrt(uv area / area) (0 for a degenerate triangle), 0."""
-        rec = np.zeros((len(self.tri_uvs), 8), np.float32)
-        rec[:, :6] = self.tri_uvs.reshape(-1, 6)
+        rec = np.zeros((len(self.tri_uvs), scene_records.TRI_UV.words), np.float32)
+        rec[:, _UV : _UV + 6] = self.tri_uvs.reshape(-1, 6)
         if len(rec):
             uv = self.tri_uvs.astype(np.float64)
             duv1, duv2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
@@ -96,7 +97,7 @@ class CompiledScene:
             p = self.triangles.astype(np.float64)
             area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
             with np.errstate(divide="ignore", invalid="ignore"):
-                rec[:, 6] = np.where(area > 0, np.sqrt(uv_area / area), 0.0)
+                rec[:, _UV_PER_WORLD] = np.where(area > 0, np.sqrt(uv_area / area), 0.0)
         return rec
 
 
@@ -150,17 +151,15 @@ def lane_tables(
     t = np.zeros((LANE_TABLE_ROWS, LANE_TABLE_W), np.float32)
     n = min(len(lights), LANE_TABLE_W)
     if n:
-        rec = lights[:n]
-        t[LT_LIGHT_TYPE, :n] = rec[:, 0, 0]
-        t[LT_LIGHT_INDEX, :n] = rec[:, 0, 1]
-        t[LT_LIGHT_FLAGS, :n] = rec[:, 0, 2]
-        t[LT_LIGHT_PMF, :n] = rec[:, 0, 3]
-        t[LT_LIGHT_LE : LT_LIGHT_LE + 3, :n] = rec[:, 1, :3].T
-        t[LT_LIGHT_AREA, :n] = rec[:, 1, 3]
-        t[LT_LIGHT_P : LT_LIGHT_P + 3, :n] = rec[:, 2, :3].T
-        tri = rec[:, 0, 0] == LIGHT_TRIANGLE
+        rec = np.ascontiguousarray(lights[:n], np.float32).reshape(n, -1).view(LIGHT_DTYPE)[:, 0]
+        for row, name in ((LT_LIGHT_TYPE, "type"), (LT_LIGHT_INDEX, "index"), (LT_LIGHT_FLAGS, "flags"), (LT_LIGHT_PMF, "pmf")):
+            t[row, :n] = rec[name]
+        t[LT_LIGHT_LE : LT_LIGHT_LE + 3, :n] = rec["le"].T
+        t[LT_LIGHT_AREA, :n] = rec["area"]
+        t[LT_LIGHT_P : LT_LIGHT_P + 3, :n] = rec["position"].T
+        tri = rec["type"] == LIGHT_TRIANGLE
         if tri.any():
-            v = triangles[rec[tri, 0, 1].astype(np.int64)].astype(np.float64)
+            v = triangles[rec["index"][tri].astype(np.int64)].astype(np.float64)
             e1, e2 = v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]
             nrm = np.cross(e1, e2)
             nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
@@ -169,19 +168,19 @@ def lane_tables(
             t[LT_LIGHT_E1 : LT_LIGHT_E1 + 3, cols] = e1.T
             t[LT_LIGHT_E2 : LT_LIGHT_E2 + 3, cols] = e2.T
             t[LT_LIGHT_N : LT_LIGHT_N + 3, cols] = nrm.T
-        sph = rec[:, 0, 0] == LIGHT_SPHERE
+        sph = rec["type"] == LIGHT_SPHERE
         if sph.any():
-            c = spheres[rec[sph, 0, 1].astype(np.int64)]
+            c = spheres[rec["index"][sph].astype(np.int64)]
             cols = np.nonzero(sph)[0]
             t[LT_LIGHT_P : LT_LIGHT_P + 3, cols] = c[:, :3].T
             t[LT_LIGHT_E1, cols] = c[:, 3]
         t[LT_ALIAS_KEEP, :n] = light_table[:n, 0]
         t[LT_ALIAS_INDEX, :n] = light_table[:n, 1]
     m = min(len(materials), LANE_TABLE_W)
-    t[LT_MAT : LT_MAT + 4, :m] = materials[:m, 0, :].T
-    t[LT_MAT + 4 : LT_MAT + 7, :m] = materials[:m, 1, :3].T
-    t[LT_MAT + 7 : LT_MAT + 10, :m] = materials[:m, 2, :3].T
-    t[LT_MAT + 10 : LT_MAT + 13, :m] = materials[:m, 3, :3].T
+    mat = np.ascontiguousarray(materials[:m], np.float32).reshape(m, -1).view(MATERIAL_DTYPE)[:, 0]
+    for name in ("type", "flags", "p0", "p1", "c0", "c1", "c2"):
+        row = lanes.ROWS[f"LT_MAT_{name.upper()}"]
+        t[row : row + (3 if name[0] == "c" else 1), :m] = mat[name].T
     return t
 
 

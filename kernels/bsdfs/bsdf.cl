@@ -36,29 +36,29 @@ typedef struct {
 inline Material material_load_from(__global const float4* mats, __global const float* table, li index) {
     Material m;
     if (table) {
-        m.type = lf_to_li(lane_table(table, index));
-        m.flags = lf_to_li(lane_table(table + LANE_TABLE_W, index));
-        m.p0 = lane_table(table + 2 * LANE_TABLE_W, index);
-        m.p1 = lane_table(table + 3 * LANE_TABLE_W, index);
-        m.c0 = lane_table3(table + 4 * LANE_TABLE_W, index);
+        m.type = lf_to_li(lane_table(table + (LT_MAT_TYPE - LT_MAT) * LANE_TABLE_W, index));
+        m.flags = lf_to_li(lane_table(table + (LT_MAT_FLAGS - LT_MAT) * LANE_TABLE_W, index));
+        m.p0 = lane_table(table + (LT_MAT_P0 - LT_MAT) * LANE_TABLE_W, index);
+        m.p1 = lane_table(table + (LT_MAT_P1 - LT_MAT) * LANE_TABLE_W, index);
+        m.c0 = lane_table3(table + (LT_MAT_C0 - LT_MAT) * LANE_TABLE_W, index);
         m.c1 = m.c2 = v3_splat(LF(0.0f));
         if (lany((m.type == MAT_BLINN_PHONG) | (m.type == MAT_CONDUCTOR))) {
-            m.c1 = lane_table3(table + 7 * LANE_TABLE_W, index);
-            m.c2 = lane_table3(table + 10 * LANE_TABLE_W, index);
+            m.c1 = lane_table3(table + (LT_MAT_C1 - LT_MAT) * LANE_TABLE_W, index);
+            m.c2 = lane_table3(table + (LT_MAT_C2 - LT_MAT) * LANE_TABLE_W, index);
         }
         return m;
     }
-    li base = 4 * index;
-    lv4 h = gather_f4(mats, base);
+    li base = MAT_REC_FLOAT4S * index;
+    lv4 h = gather_f4(mats, base);  // type, flags, p0, p1 (words 0-3 of the record)
     m.type = lf_to_li(h.x);
     m.flags = lf_to_li(h.y);
     m.p0 = h.z;
     m.p1 = h.w;
-    m.c0 = gather_f3(mats, base + 1);
+    m.c0 = gather_f3(mats, base + MAT_REC_C0 / 4);
     m.c1 = m.c2 = v3_splat(LF(0.0f));
     if (lany((m.type == MAT_BLINN_PHONG) | (m.type == MAT_CONDUCTOR))) {
-        m.c1 = gather_f3(mats, base + 2);
-        m.c2 = gather_f3(mats, base + 3);
+        m.c1 = gather_f3(mats, base + MAT_REC_C1 / 4);
+        m.c2 = gather_f3(mats, base + MAT_REC_C2 / 4);
     }
     return m;
 }

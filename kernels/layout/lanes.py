@@ -28,7 +28,13 @@ _ROWS = (
     ("LIGHT_N", 3),
     ("ALIAS_KEEP", 1),
     ("ALIAS_INDEX", 1),
-    ("MAT", 13),  # type, flags, p0, p1, c0 rgb, c1 rgb, c2 rgb
+    ("MAT_TYPE", 1),  # the material record's fields (materials.py: MATERIAL)
+    ("MAT_FLAGS", 1),
+    ("MAT_P0", 1),
+    ("MAT_P1", 1),
+    ("MAT_C0", 3),
+    ("MAT_C1", 3),
+    ("MAT_C2", 3),
 )
 
 
@@ -37,6 +43,7 @@ def _rows() -> dict[str, int]:
     for name, n in _ROWS:
         out[f"LT_{name}"] = at
         at += n
+    out["LT_MAT"] = out["LT_MAT_TYPE"]  # the first material row: scene_material's table
     out["LANE_TABLE_ROWS"] = at
     return out
 

@@ -83,6 +83,8 @@ class Record:
 
     def defines(self) -> dict[str, int]:
         out = {f"{self.prefix}_WORDS": self.words}
+        if self.size % 16 == 0:  # read as float4s: the record's stride in them
+            out[f"{self.prefix}_FLOAT4S"] = self.size // 16
         out.update({f"{self.prefix}_{f.name.upper()}": f.offset // WORD for f in self.fields})
         return out
 

@@ -68,8 +68,8 @@ inline LightHead light_head(const SceneData* sd, li light) {
         h.Le = lane_table3(LT_ROW(sd, LT_LIGHT_LE), light);
         h.area = lane_table(LT_ROW(sd, LT_LIGHT_AREA), light);
     } else {
-        const lv4 a = gather_f4(sd->lights, 3 * light);
-        const lv4 c = gather_f4(sd->lights, 3 * light + 1);
+        const lv4 a = gather_f4(sd->lights, LIGHT_REC_FLOAT4S * light);                      // type index flags pmf
+        const lv4 c = gather_f4(sd->lights, LIGHT_REC_FLOAT4S * light + LIGHT_REC_LE / 4);  // le area
         h.type = lf_to_li(a.x);
         h.index = lf_to_li(a.y);
         h.flags = lf_to_li(a.z);
@@ -143,12 +143,12 @@ inline lf light_pdf_at(const SceneData* sd, li light, lv3 x, lv3 p, lv3 n) {
 
 inline float environment_pdf(const SceneData* sd) {
     if (sd->env_light < 0) return 0.0f;
-    return sd->lights[3 * sd->env_light + 0].w * INV_4PI_F;
+    return sd->lights[LIGHT_REC_FLOAT4S * sd->env_light + LIGHT_REC_PMF / 4].w * INV_4PI_F;
 }
 
 inline float3 environment_radiance(const SceneData* sd) {
     if (sd->env_light < 0) return (float3)(0.0f);
-    return sd->lights[3 * sd->env_light + 1].xyz;
+    return sd->lights[LIGHT_REC_FLOAT4S * sd->env_light + LIGHT_REC_LE / 4].xyz;
 }
 
 // One light sample seen from x; returns the mask of lanes with a sample.
@@ -233,7 +233,7 @@ inline li light_sample(const SceneData* sd, lv3 x, lf u_sel, lv2 u, LightSample*
     }
     li point = type == LIGHT_POINT;
     if (lany(point))
-        p = v3_sel(point, LIGHT_TABLES(sd) ? lane_table3(LT_ROW(sd, LT_LIGHT_P), light) : gather_f3(sd->lights, 3 * light + 2), p);
+        p = v3_sel(point, LIGHT_TABLES(sd) ? lane_table3(LT_ROW(sd, LT_LIGHT_P), light) : gather_f3(sd->lights, LIGHT_REC_FLOAT4S * light + LIGHT_REC_POSITION / 4), p);
 
     lv3 d = v3_sub(p, x);
     lf d2 = v3_dot(d, d);

@@ -27,14 +27,14 @@ inline int light_emit(const SceneData* sd, float u_sel, float2 u_pos, float2 u_d
                       float3 scene_center, float scene_radius, EmittedPhoton* ph) {
     if (sd->n_lights == 0) return 0;
     int light = light_select(sd, u_sel);
-    float4 h = sd->lights[3 * light + 0];
-    float4 c = sd->lights[3 * light + 1];
+    float4 h = sd->lights[LIGHT_REC_FLOAT4S * light];                      // type index flags pmf
+    float4 c = sd->lights[LIGHT_REC_FLOAT4S * light + LIGHT_REC_LE / 4];  // le area
     int type = (int)h.x;
     int flags = (int)h.z;
     float pmf = h.w;
     if (pmf <= 0.0f) return 0;
     if (type == LIGHT_POINT) {
-        ph->o = sd->lights[3 * light + 2].xyz;
+        ph->o = sd->lights[LIGHT_REC_FLOAT4S * light + LIGHT_REC_POSITION / 4].xyz;
         ph->d = square_to_uniform_sphere(u_dir);
         ph->power = c.xyz * (4.0f * PI_F / pmf);
         return 1;

@@ -160,11 +160,11 @@ inline Surface surface_at_hit(const SceneData* sd, lv3 o, lv3 d, lf t, lf u, lf 
     if (lany(textured)) {
         // triangles: the barycentric blend of the vertices' (u, v); spheres: from the normal,
         // with u running 2 pi r and v pi r of the sphere
-        const li i8 = sph ? LI(0) : 8 * prim;
+        const li i8 = sph ? LI(0) : TRI_UV_WORDS * prim;  // TRI_UV_UV: (u, v) of p0, p1, p2
         const lf b0 = 1.0f - u - v;
         const lf tu = b0 * gather_f(sd->tri_uvs, i8) + u * gather_f(sd->tri_uvs, i8 + 2) + v * gather_f(sd->tri_uvs, i8 + 4);
         const lf tv = b0 * gather_f(sd->tri_uvs, i8 + 1) + u * gather_f(sd->tri_uvs, i8 + 3) + v * gather_f(sd->tri_uvs, i8 + 5);
-        const lf tri_uvd = gather_f(sd->tri_uvs, i8 + 6);
+        const lf tri_uvd = gather_f(sd->tri_uvs, i8 + TRI_UV_UV_PER_WORLD);
         const lv2 suv = sphere_uv(v3_sel((info.w & PRIM_FLAG_FLIPPED) != 0, v3_neg(s.ng), s.ng));
         lf sph_uvd = LF(0.0f);
         if (lany(sph)) sph_uvd = sph ? 0.22507908f / gather_f4(sd->spheres, sph ? -prim - 1 : LI(0)).w : sph_uvd;  // 1/(pi sqrt2 r)

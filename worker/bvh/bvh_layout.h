@@ -5,6 +5,7 @@
 #include <stdint.h>
 /* ---- kernels.layout.bvh ---- */
 #define BVH_NODE_WORDS 64
+#define BVH_NODE_FLOAT4S 16
 #define BVH_NODE_LO_X 0
 #define BVH_NODE_HI_X 8
 #define BVH_NODE_LO_Y 16
