@@ -1,8 +1,9 @@
 """A scene's textures packed for the device (kernels/textures/texture_lookup.cl).
 
 Every texture becomes rows of linear-RGB texels, one texture after another in
-one float4 buffer, and two float4 of `tex_info`: (offset, width, height,
-flags | levels << 8) as int32 bits, and (scale u, scale v, first level, 0).
+one float4 buffer, and a `tex_info` record (kernels/layout/textures.py: TEXTURE,
+two float4): (offset, width, height, flags | levels << 8) as int32 bits, and
+(scale u, scale v, first level, 0).
 A bilinear texture carries its mip pyramid (`mip_levels`: each level half the
 last, rounded up, by averaging 2×2 blocks, down to 1×1), one `tex_levels` row
 (offset, width, height, 0) per level; a nearest one has only level 0. A
@@ -17,11 +18,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from kernels.layout import textures as layout
 from service.scene.textures import CheckerTexture, ImageTexture
 
 from .assets import AssetSource
 
-TEX_FLAG_NEAREST = 1
+TEX_FLAG_NEAREST = layout.FLAGS["TEX_FLAG_NEAREST"]
+_TEXTURE = np.dtype(layout.TEXTURE.numpy_dtype())
+_LEVEL = np.dtype(layout.TEX_LEVEL.numpy_dtype())
 
 
 class TextureLimitError(ValueError):
@@ -66,13 +70,13 @@ class TextureAtlas:
             scale = texture.scale
         else:  # pragma: no cover - the contract admits no other type
             raise TypeError(type(texture))
-        offset, w, h, _ = self._level_rows[first].view(np.int32)
-        flags = (0 if mipmapped else TEX_FLAG_NEAREST) | (n_levels << 8)
-        row = np.zeros((2, 4), np.float32)
-        row[0] = np.array([offset, w, h, flags], np.int32).view(np.float32)
-        row[1, :2] = scale
-        row[1, 2] = np.array([first], np.int32).view(np.float32)[0]
-        self._rows.append(row)
+        level = self._level_rows[first].view(_LEVEL)[0]
+        rec = np.zeros(1, _TEXTURE)
+        rec["offset"], rec["width"], rec["height"] = level["offset"], level["width"], level["height"]
+        rec["flags"] = (0 if mipmapped else TEX_FLAG_NEAREST) | (n_levels << layout.FLAGS["TEX_LEVELS_SHIFT"])
+        rec["scale"] = scale
+        rec["first_level"] = first
+        self._rows.append(rec.view(np.float32).reshape(2, 4))
         self._index[key] = len(self._rows) - 1
         return self._index[key]
 
@@ -94,7 +98,9 @@ class TextureAtlas:
             h, w = level.shape[:2]
             rgba = np.zeros((h * w, 4), np.float32)
             rgba[:, :3] = level.reshape(-1, 3)
-            self._level_rows.append(np.array([self._count, w, h, 0], np.int32).view(np.float32))
+            rec = np.zeros(1, _LEVEL)
+            rec["offset"], rec["width"], rec["height"] = self._count, w, h
+            self._level_rows.append(rec.view(np.float32))
             self._chunks.append(rgba)
             self._count += h * w
         return first, len(self._level_rows) - first

@@ -6,6 +6,7 @@ kernel argument list, one module per record family.
 * `materials`      the material record and type codes (kernels/bsdfs/bsdf.cl)
 * `lights`         the light record, light types, the alias table (kernels/lights/light.cl)
 * `lanes`          the lane-table rows (kernels/core/lanes.cl: lane_table)
+* `textures`       texture and mip-level records (kernels/textures/texture_lookup.cl)
 * `kernel_args`    GEOMETRY_PARAMS, SCENE_DATA_PARAMS: argument lists bound by name
 
 `opencl_prelude()` is the text every program starts with (kernels.source puts it
@@ -20,10 +21,17 @@ from __future__ import annotations
 
 from functools import cache
 
-from . import bvh, kernel_args, lanes, lights, materials, scene_records
+from . import bvh, kernel_args, lanes, lights, materials, scene_records, textures
 from .records import Constants, Record, Rows, comment, define_value
 
-FAMILIES = {"bvh": bvh, "scene_records": scene_records, "materials": materials, "lights": lights, "lanes": lanes}
+FAMILIES = {
+    "bvh": bvh,
+    "scene_records": scene_records,
+    "materials": materials,
+    "lights": lights,
+    "lanes": lanes,
+    "textures": textures,
+}
 C_HEADER_PATH = "worker/bvh/bvh_layout.h"
 
 

@@ -24,7 +24,7 @@
 
 #include "core/lanes.cl"
 
-#define TEX_FLAG_NEAREST 1
+// TEX_FLAG_*, TEX_LEVELS_* and the records: kernels/layout/textures.py.
 
 // floor for |x| < 2^31 (operators only: PoCL 3.0 calls builtins out of line).
 inline lf lf_floor(lf x) {
@@ -81,8 +81,8 @@ inline lv3 tex_level_bilinear(__global const float4* texels, __global const floa
 // (u, v) units wide (0: level 0).
 inline lv3 texture_eval(__global const float4* texels, __global const float4* info, __global const float4* levels,
                         li tex, lv2 uv, lf width) {
-    const lv4 a = gather_f4(info, 2 * tex);
-    const lv4 b = gather_f4(info, 2 * tex + 1);
+    const lv4 a = gather_f4(info, TEX_REC_FLOAT4S * tex);                       // offset width height flags
+    const lv4 b = gather_f4(info, TEX_REC_FLOAT4S * tex + TEX_REC_SCALE / 4);  // scale first_level
     const li offset = lf_as_li(a.x), w = lf_as_li(a.y), h = lf_as_li(a.z), flags = lf_as_li(a.w);
     lf s = uv.x * b.x, t = uv.y * b.y;
     s = s - lf_floor(s);
@@ -93,7 +93,7 @@ inline lv3 texture_eval(__global const float4* texels, __global const float4* in
     const li smooth = !nearest;
     if (lany(smooth)) {
         // D = log2 of the footprint in level-0 texels, in [0, levels - 1]
-        const li n_levels = (flags >> 8) & 255;
+        const li n_levels = (flags >> TEX_LEVELS_SHIFT) & TEX_LEVELS_MASK;
         const lf texels_wide = width * lf_sqrt(li_to_lf(w * h) * lf_abs(b.x * b.y));
         lf D = texels_wide > 1.0f ? lf_log2(texels_wide) : LF(0.0f);
         const lf top = li_to_lf(n_levels - 1);
