@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 import kernels
+from kernels.layout.kernel_args import SAMPLE_PARAMS
 from service.protocol.tile_result import TileResult
 from service.scene.film import Film, filter_margin, filter_params
 from service.scene.tiles import Tile
@@ -42,7 +43,8 @@ class SampleBuffers:
 
     @property
     def args(self) -> list:
-        return [self.radiance, self.film, self.aov0, self.aov1]
+        """SAMPLE_PARAMS (kernels/layout/kernel_args.py)."""
+        return SAMPLE_PARAMS.bind({"radiance": self.radiance, "film": self.film, "aov0": self.aov0, "aov1": self.aov1})
 
 
 class TileFilm:

@@ -121,12 +121,8 @@ __kernel void path_trace(
     GEOMETRY_PARAMS,
     SCENE_DATA_PARAMS,
     CAMERA_TILE_PARAMS,
-    uint seed, uint sampler_kind, int max_depth, int rr_depth,
-    int rounds, int packet_mode,
-    __global float4* restrict out_radiance,   // rgb, coverage
-    __global float2* restrict out_film,       // film position in pixels
-    __global float4* restrict out_aov0,       // depth, normal xyz
-    __global float4* restrict out_aov1)       // albedo rgb, 1
+    PATH_SETTINGS_PARAMS,
+    SAMPLE_PARAMS)  // (kernels/layout/kernel_args.py)
 {
     const int n_items = tile_w * tile_h * n_samples;
     const int base = get_global_id(0) * LANES * rounds;

@@ -85,10 +85,7 @@ __kernel void photon_gather(
     __global const float4* restrict ph_power,
     __global const int2* restrict ph_cells,
     uint ph_mask, float4 ph_grid, float r_max, int k_max,
-    __global float4* restrict out_radiance,
-    __global float2* restrict out_film,
-    __global float4* restrict out_aov0,
-    __global float4* restrict out_aov1)
+    SAMPLE_PARAMS)
 {
     int gid = get_global_id(0);
     if (gid >= tile_w * tile_h * n_samples) return;

@@ -210,10 +210,7 @@ __kernel void volume_render(
     int shading, float4 shade_params,             // ambient, kd, ks, exponent
     __global const float4* restrict vlights, int n_vlights,
     __global const uchar* restrict occ_data, int4 occ_dims, int skip_empty, int shadows,
-    __global float4* restrict out_radiance,       // rgb, coverage
-    __global float2* restrict out_film,           // film position in pixels
-    __global float4* restrict out_aov0,           // depth, normal xyz
-    __global float4* restrict out_aov1)           // albedo rgb, segments marched
+    SAMPLE_PARAMS)                                // aov1: albedo rgb, segments marched
 {
     int gid = get_global_id(0);
     int tile_pixels = tile_w * tile_h;

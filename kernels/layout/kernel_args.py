@@ -83,7 +83,35 @@ CAMERA_PARAMS = Params(
 # the per-launch integers of a tile's sample pass (worker/device.py: KernelLauncher's varying ones)
 TILE_PARAMS = Params("TILE_PARAMS", "", tuple(Param(n, "int") for n in ("tile_x0", "tile_y0", "tile_w", "tile_h", "sample0", "n_samples")))
 
-FAMILY = (GEOMETRY_PARAMS, SCENE_DATA_PARAMS, CAMERA_PARAMS, TILE_PARAMS)
+# the per-sample outputs of an integrator's pass (worker/film.py: SampleBuffers; read by
+# kernels/film/splat.cl): radiance rgb + coverage, film position in pixels, AOV 0 (depth,
+# normal xyz), AOV 1 (albedo rgb, and 1; the volume integrator: the segments marched)
+SAMPLE_PARAMS = Params(
+    "SAMPLE_PARAMS",
+    "out_",
+    (
+        Param("radiance", "__global float4* restrict"),
+        Param("film", "__global float2* restrict"),
+        Param("aov0", "__global float4* restrict"),
+        Param("aov1", "__global float4* restrict"),
+    ),
+)
+
+# the path tracer's settings (kernels/integrators/path.cl: path_trace; worker/integrators/path.py)
+PATH_SETTINGS_PARAMS = Params(
+    "PATH_SETTINGS_PARAMS",
+    "",
+    (
+        Param("seed", "uint"),
+        Param("sampler_kind", "uint"),
+        Param("max_depth", "int"),
+        Param("rr_depth", "int"),
+        Param("rounds", "int"),
+        Param("packet_mode", "int"),
+    ),
+)
+
+FAMILY = (GEOMETRY_PARAMS, SCENE_DATA_PARAMS, CAMERA_PARAMS, TILE_PARAMS, SAMPLE_PARAMS, PATH_SETTINGS_PARAMS)
 
 
 def opencl() -> str:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 import kernels
+from kernels.layout.kernel_args import PATH_SETTINGS_PARAMS
 from service.scene import Scene
 from service.scene.tiles import Tile
 
@@ -67,14 +68,16 @@ class PathTracer:
             *scene_args,
             *camera_args(camera, film),
         ]
-        self.settings_args = [
-            np.uint32(integ.seed),
-            np.uint32(SAMPLER_KIND[getattr(integ, "sampler", "sobol")]),
-            np.int32(integ.max_depth),
-            np.int32(integ.rr_depth),
-            np.int32(ROUNDS),
-            np.int32(self.packet_mode),
-        ]
+        self.settings_args = PATH_SETTINGS_PARAMS.bind(
+            {
+                "seed": np.uint32(integ.seed),
+                "sampler_kind": np.uint32(SAMPLER_KIND[getattr(integ, "sampler", "sobol")]),
+                "max_depth": np.int32(integ.max_depth),
+                "rr_depth": np.int32(integ.rr_depth),
+                "rounds": np.int32(ROUNDS),
+                "packet_mode": np.int32(self.packet_mode),
+            }
+        )
         self.launcher = KernelLauncher(self.kernel, self.fixed_args, N_TILE_ARGS, self.settings_args)
 
     def launch(self, tile: Tile, sample0: int, n_samples: int, out: SampleBuffers) -> None:
