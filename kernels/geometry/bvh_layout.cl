@@ -1,24 +1,11 @@
-// Device layout of the BVH and its leaf packets (written by worker/bvh/_build.c;
-// keep both in sync), and the small vector helpers of the intersection core.
+// Device layout of the BVH and its leaf packets (declared in kernels/layout/bvh.py,
+// which worker/bvh/_build.c builds against), and the small vector helpers of the
+// intersection core.
 // float32 throughout.
 //
-// nodes: BVH_NODE_FLOATS floats (256 bytes) per 8-wide node: child boxes as SoA
-//   rows [0] lo.x [8] hi.x [16] lo.y [24] hi.y [32] lo.z [40] hi.z (8 floats
-//   each), [48] 8 child references (int bits), [56] padding.
-// child reference: >= 0 inner node index; BVH_EMPTY_REF no child; other
-//   negatives are leaves ~code, code = kind << 29 | (packets - 1) << 26 | offset,
-//   offset in units of 2 GEOM_PACKET_W floats into prims (every packet has an even
-//   number of rows), kind 0 triangles, 1 spheres, 2 parallelograms (kind 3, whose
-//   all-ones code is BVH_EMPTY_REF, is never made). A leaf holds one kind.
-// prims: packets of GEOM_PACKET_W primitives as SoA rows of GEOM_PACKET_W floats:
-//   triangle:      v0.x v0.y v0.z e1.x e1.y e1.z e2.x e2.y e2.z id          (TRI_ROWS)
-//   parallelogram: p0.x p0.y p0.z e1.x e1.y e1.z e2.x e2.y e2.z ida dk idb (PAR_ROWS)
-//   sphere:        c.x c.y c.z radius tolbase id                            (SPH_ROWS)
-//   e1 = v1 - v0, e2 = v2 - v0, tolbase = r (r + |c|_inf), id = the original
-//   index (int bits). A parallelogram is the triangles ida = (p0, p1, p2) and
-//   idb = (p0, p2, p3), e1 = p1 - p0, e2 = p3 - p0, dk its closure slack
-//   (geometry/parallelogram_intersector.cl). Triangles and parallelograms share
-//   one tree. Unused lanes repeat a primitive of the same leaf.
+// The layout itself (nodes, child references and leaf codes, the primitive packets'
+// rows) is declared in kernels/layout/bvh.py; its #defines and the BvhNode struct
+// come first in every program (kernels.layout.opencl_prelude).
 //
 // PERFORMANCE RULE (PoCL 3.0 from PyPI): OpenCL builtin functions (vload8,
 // select, min, max, fabs, any, dot, sqrt, ...) are NOT inlined there: each is
@@ -42,20 +29,10 @@
 // rows are GEOM_PACKET_W-float aligned (buffers are allocated 128-byte aligned)
 #define PK_LOAD(pk, row) (*(__global const PKF*)((pk) + (row) * GEOM_PACKET_W))
 
-#define BVH_WIDE 8
-#define BVH_NODE_FLOATS 64
-#define BVH_CHILD_OFFSET 48
-#define BVH_EMPTY_REF (-2147483647 - 1)
-#define TRI_ROWS 10
-#define SPH_ROWS 6
-#define TRI_ID_ROW 9
-#define SPH_ID_ROW 5
-#define LEAF_TRI 0
-#define LEAF_SPH 1
-#define LEAF_PAR 2
-#define LEAF_KIND(code) ((code) >> 29)
-#define LEAF_PACKETS(code) ((((code) >> 26) & 7) + 1)
-#define LEAF_OFFSET(code) ((code) & 0x3FFFFFF)
+// BVH_*, TRI_/PAR_/SPH_ rows, LEAF_* kinds and shifts: kernels/layout/bvh.py.
+#define LEAF_KIND(code) ((code) >> LEAF_KIND_SHIFT)
+#define LEAF_PACKETS(code) ((((code) >> LEAF_PACKETS_SHIFT) & (LEAF_MAX_PACKETS - 1)) + 1)
+#define LEAF_OFFSET(code) ((code) & ((1 << LEAF_OFFSET_BITS) - 1))
 // the first packet of a leaf
 #define LEAF_PRIMS(prims, code) ((prims) + (size_t)LEAF_OFFSET(code) * (2 * GEOM_PACKET_W))
 
