@@ -157,7 +157,8 @@ def test_every_contract_material_has_one_device_code():
 
 def test_the_contract_holds_no_device_codes():
     text = "\n".join(p.read_text() for p in (ROOT / "service" / "scene").rglob("*.py"))
-    assert "MATERIAL_CODES" not in text and "kernels.layout" not in text
+    assert "MATERIAL_CODES" not in text and "FILTER_CODES" not in text and "kernels.layout" not in text
+    assert "_CODES = " not in text, "a device code table in the contract: declare it in kernels/layout/"
 
 
 def test_lane_table_rows_cover_the_records():

@@ -17,7 +17,8 @@ import pytest
 from scipy import special
 
 import kernels
-from service.scene.film import BoxFilter, GaussianFilter, MitchellFilter, TentFilter, filter_params
+from service.scene.film import BoxFilter, GaussianFilter, MitchellFilter, TentFilter
+from worker.film import filter_params
 
 KERNEL = r"""
 #include "film/filters.cl"

@@ -14,18 +14,31 @@ tile allocates device memory.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 import kernels
+from kernels.layout.film import FILTER_CODES, SPLAT
 from kernels.layout.kernel_args import SAMPLE_PARAMS
 from service.protocol.tile_result import TileResult
-from service.scene.film import Film, filter_margin, filter_params
+from service.scene.film import Film, Filter, GaussianFilter, MitchellFilter, filter_margin
 from service.scene.tiles import Tile
 
 from .device import Device
 
-TABLE_MAX_MARGIN = 3  # SPLAT_TABLE_MAX_MARGIN in kernels/film/splat.cl
-TABLE_CHANNELS = 5  # SPLAT_CHANNELS
+TABLE_MAX_MARGIN = SPLAT["SPLAT_TABLE_MAX_MARGIN"]
+TABLE_CHANNELS = SPLAT["SPLAT_CHANNELS"]
+
+
+def filter_params(f: Filter) -> tuple[int, float, float, float]:
+    """(code, radius, p0, p1) as the film kernels take them (kernels/film/filters.cl)."""
+    if isinstance(f, GaussianFilter):
+        k = -0.5 / (f.sigma * f.sigma)
+        return FILTER_CODES["gaussian"], f.radius, k, math.exp(k * f.radius * f.radius)
+    if isinstance(f, MitchellFilter):
+        return FILTER_CODES["mitchell"], f.radius, f.b, f.c
+    return FILTER_CODES[f.type], f.radius, 0.0, 0.0
 
 
 class SampleBuffers:

@@ -4,7 +4,7 @@
 //   0 box       f1 = 1 on [-r, r)
 //   1 tent      f1 = 1 - |x|/r
 //   2 gaussian  f1 = max(0, exp(-x^2/(2 s^2)) - exp(-r^2/(2 s^2)))       p0 = -1/(2 s^2),
-//               p1 = exp(-r^2/(2 s^2)) (both precomputed by the host: filter_params)
+//               p1 = exp(-r^2/(2 s^2)) (both precomputed by the host: worker/film.py filter_params)
 //   3 mitchell  f1 = M_{B,C}(2x/r), the Mitchell-Netravali cubic on [-2,2] p0 = B, p1 = C
 // One text, two types: filter1 takes a float or a float8 (eight positions at once,
 // film/splat.cl's per-sample weight rows); the scalar one is the one tested.
@@ -13,10 +13,7 @@
 
 #include "core/math.cl"
 
-#define FILTER_BOX 0
-#define FILTER_TENT 1
-#define FILTER_GAUSSIAN 2
-#define FILTER_MITCHELL 3
+// FILTER_BOX, FILTER_TENT, FILTER_GAUSSIAN, FILTER_MITCHELL: kernels/layout/film.py.
 
 #define FILTER_DEFS(T, IT, ABS, EXP)                                                                     \
     inline __attribute__((overloadable)) T mitchell1(T x, float B, float C) {                          \

@@ -103,8 +103,7 @@ __kernel void splat_gather(
     }
 }
 
-#define SPLAT_TABLE_MAX_MARGIN 3
-#define SPLAT_CHANNELS 5   // r, g, b, coverage, weight
+// SPLAT_TABLE_MAX_MARGIN and SPLAT_CHANNELS (r, g, b, coverage, weight): kernels/layout/film.py.
 // The host builds the program for one filter margin (#define SPLAT_MARGIN m).
 #ifndef SPLAT_MARGIN
 #define SPLAT_MARGIN SPLAT_TABLE_MAX_MARGIN

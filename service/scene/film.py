@@ -54,18 +54,6 @@ class MitchellFilter(ContractModel):
 
 Filter = Annotated[BoxFilter | TentFilter | GaussianFilter | MitchellFilter, Field(discriminator="type")]
 
-FILTER_CODES = {"box": 0, "tent": 1, "gaussian": 2, "mitchell": 3}
-
-
-def filter_params(f: BoxFilter | TentFilter | GaussianFilter | MitchellFilter) -> tuple[int, float, float, float]:
-    """(code, radius, p0, p1) as the film kernels take them (kernels/film/filters.cl)."""
-    if isinstance(f, GaussianFilter):
-        k = -0.5 / (f.sigma * f.sigma)
-        return FILTER_CODES["gaussian"], f.radius, k, math.exp(k * f.radius * f.radius)
-    if isinstance(f, MitchellFilter):
-        return FILTER_CODES["mitchell"], f.radius, f.b, f.c
-    return FILTER_CODES[f.type], f.radius, 0.0, 0.0
-
 
 def filter_margin(f) -> int:
     """Pixels a tile's result extends past the tile on each side."""
