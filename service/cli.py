@@ -340,15 +340,13 @@ def serve(
     port: int | None = typer.Option(None, "--port", help="[env CLFARM_PORT, default 8000]"),
 ):
     """Run the API (needs CLFARM_REDIS_URL and a storage directory, CLFARM_DATA)."""
-    import uvicorn
-
-    from .api.app import create_app
+    from .api.server import serve as serve_api
 
     settings = _settings(ctx, host=host, port=port)
     if not settings.redis_url:
         console.print("[red]clfarm serve needs a Redis[/]: set CLFARM_REDIS_URL (or run `clfarm up`)")
         raise typer.Exit(EXIT_UNREACHABLE) from None
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="warning", timeout_graceful_shutdown=5)
+    serve_api(settings)
 
 
 @app.command()

@@ -49,6 +49,15 @@ class Settings(BaseSettings):
         "a client is its token, or its source address on a farm without tokens",
     )
     session_seconds: float = Field(default=3600.0, gt=0, description="lifetime of the dashboard's session cookie")
+    header_timeout_seconds: float = Field(
+        default=10.0,
+        gt=0,
+        description="a request's line and headers must arrive within this long of the connection opening (or of the previous "
+        "response): else 408 and the connection is closed (slow clients, slowloris)",
+    )
+    body_idle_timeout_seconds: float = Field(
+        default=30.0, gt=0, description="a request body that sends nothing for this long is dropped with 408 (a stalled upload)"
+    )
 
     # -- worker and OpenCL ----------------------------------------------------------------
     opencl_platform: str = Field(

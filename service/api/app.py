@@ -4,7 +4,9 @@ The API never imports the worker or pyopencl: it starts fast and runs on a
 machine without OpenCL. Every error body is ``{"detail", "errors"}``
 (`jobs.ErrorBody`); request validation errors are 422 with one message per
 wrong field (``query.priority: ...``); Redis being unreachable is 503, so a
-client (or a worker) knows to retry.
+client (or a worker) knows to retry. Request bodies have an idle deadline
+(`service.api.request_body`); the headers' deadline is the server's
+(`service.api.server`, what `clfarm serve` runs).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from ..settings import Settings, get_settings
 from ..storage import Storage
 from .assembly import Assembler
 from .deps import ApiError, Farm
+from .request_body import BodyIdleTimeout
 from .routes import assets, dashboard, events, health, jobs, metrics, photons, results, workers
 
 log = logging.getLogger("clfarm.api")
@@ -131,6 +134,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.farm = farm
     _install_error_handlers(app)
+    app.add_middleware(BodyIdleTimeout, seconds=settings.body_idle_timeout_seconds)
     for module in (assets, jobs, results, photons, events, workers, health, metrics):
         app.include_router(module.router)
     app.include_router(jobs.reader_router)

@@ -1,0 +1,107 @@
+"""How `clfarm serve` runs the API: uvicorn, with a deadline for each request's headers.
+
+uvicorn closes an idle kept-alive connection (``timeout_keep_alive``) but has
+no deadline for the request line and headers, so a client that sends them a
+byte at a time (slowloris) holds a connection, and a task, for as long as it
+likes. `HeaderTimeoutProtocol` is uvicorn's own h11 protocol with one timer:
+armed when a connection opens and when a response ends (the next request's
+headers are due), cancelled when a request's headers are complete. When it
+fires before that, the client gets ``408 Request Timeout`` (if it had sent
+part of a request) and the connection is closed: ``header_timeout_seconds``,
+10 s by default. The body has its own deadline, between any two of its
+chunks, in the app (`service.api.request_body`). The protocol is always h11,
+whether or not httptools is installed, so the guard holds everywhere.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+
+import uvicorn
+from uvicorn.protocols.http.h11_impl import H11Protocol
+
+from ..settings import Settings
+from .app import create_app
+
+log = logging.getLogger("clfarm.api.server")
+
+# The API's error body ({"detail", "errors"}), written by hand: h11 sends a response only to a request it has parsed.
+_TIMEOUT_DETAIL = "the request line and headers did not arrive within header_timeout_seconds"
+_TIMEOUT_BODY = json.dumps({"detail": _TIMEOUT_DETAIL, "errors": [_TIMEOUT_DETAIL]}).encode()
+_REQUEST_TIMEOUT = (
+    b"HTTP/1.1 408 Request Timeout\r\ncontent-type: application/json\r\nconnection: close\r\n"
+    b"content-length: %d\r\n\r\n%s" % (len(_TIMEOUT_BODY), _TIMEOUT_BODY)
+)
+
+
+class HeaderTimeoutProtocol(H11Protocol):
+    """uvicorn's h11 protocol, with ``header_timeout`` seconds for each request's line and headers."""
+
+    header_timeout: float = 10.0
+    _header_timer: asyncio.TimerHandle | None = None
+
+    def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
+        super().connection_made(transport)
+        self._arm_header_timer()
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self._disarm_header_timer()
+        super().connection_lost(exc)
+
+    def handle_events(self) -> None:
+        super().handle_events()
+        if self._request_in_flight():
+            self._disarm_header_timer()
+
+    def on_response_complete(self) -> None:
+        # Before uvicorn's own handling, which may go straight on to a pipelined request.
+        if not self.transport.is_closing():
+            self._arm_header_timer()
+        super().on_response_complete()
+
+    def handle_websocket_upgrade(self, event) -> None:
+        self._disarm_header_timer()  # the transport is another protocol's from here on
+        super().handle_websocket_upgrade(event)
+
+    def _request_in_flight(self) -> bool:
+        """A request's headers are in and its response is not done (the app has it)."""
+        return self.cycle is not None and not self.cycle.response_complete
+
+    def _arm_header_timer(self) -> None:
+        self._disarm_header_timer()
+        self._header_timer = self.loop.call_later(self.header_timeout, self._headers_too_slow)
+
+    def _disarm_header_timer(self) -> None:
+        if self._header_timer is not None:
+            self._header_timer.cancel()
+            self._header_timer = None
+
+    def _headers_too_slow(self) -> None:
+        self._header_timer = None
+        if self.transport.is_closing() or self._request_in_flight():
+            return
+        partial = bool(self.conn.trailing_data[0])  # bytes of a request line or headers, not yet a request
+        if partial:
+            client = f"{self.client[0]}:{self.client[1]}" if self.client else "a client"
+            log.warning("%s sent no complete request headers in %g s (header_timeout_seconds): 408, closed", client, self.header_timeout)
+            self.transport.write(_REQUEST_TIMEOUT)
+        self.transport.close()
+
+
+def header_timeout_protocol(seconds: float) -> type[HeaderTimeoutProtocol]:
+    """The protocol class for uvicorn's ``http=``, with this header deadline."""
+    return type("HeaderTimeoutProtocol", (HeaderTimeoutProtocol,), {"header_timeout": float(seconds)})
+
+
+def serve(settings: Settings) -> None:
+    """Run the API on ``settings.host:settings.port`` until SIGINT or SIGTERM."""
+    uvicorn.run(
+        create_app(settings),
+        host=settings.host,
+        port=settings.port,
+        log_level="warning",
+        timeout_graceful_shutdown=5,
+        http=header_timeout_protocol(settings.header_timeout_seconds),
+    )
