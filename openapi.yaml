@@ -1092,9 +1092,9 @@ paths:
           - type: string
             pattern: ^\d+-\d+$
           - type: 'null'
-          description: resume after this event
+          description: resume after this event; one past the job's last event starts afresh, with a snapshot
           title: Last-Event-Id
-        description: resume after this event
+        description: resume after this event; one past the job's last event starts afresh, with a snapshot
       responses:
         '200':
           description: snapshot, state, stage, tile, photon, progress, takeover, error, blocklisted, retry

@@ -3,7 +3,7 @@
 `prepare_scene` turns a scene file into a farm scene: every mesh and the
 volume's density grid named by ``file`` (a path relative to the scene file)
 is uploaded as an asset and named by its sha256 instead. `FarmClient.events` follows a job's SSE stream
-and reconnects with ``Last-Event-ID`` (backing off) when the API restarts.
+(parsed by httpx-sse) and reconnects with ``Last-Event-ID`` (backing off) when the API restarts.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import httpx
+from httpx_sse import connect_sse
 
 from .scene import validate_scene
 from .scene.limits import Limits
@@ -136,42 +137,25 @@ class FarmClient:
         while True:
             headers = {"Last-Event-ID": last_id} if last_id else {}
             try:
-                with self.http.stream("GET", f"/v1/jobs/{job_id}/events", headers=headers, timeout=httpx.Timeout(60.0, read=60.0)) as resp:
-                    if resp.status_code >= 400:
-                        resp.read()
-                        _raise_for(resp)
+                with connect_sse(
+                    self.http, "GET", f"/v1/jobs/{job_id}/events", headers=headers, timeout=httpx.Timeout(60.0, read=60.0)
+                ) as source:
+                    if source.response.status_code >= 400:
+                        source.response.read()
+                        _raise_for(source.response)
                     down_since, delay = None, 0.2
-                    kind, data, eid = "message", [], None
-                    for line in resp.iter_lines():
-                        if line == "":
-                            if data:
-                                if eid:
-                                    last_id = eid
-                                payload = json.loads("\n".join(data))
-                                yield kind, payload
-                                if kind in ("state",) and payload.get("state") in ("done", "failed", "cancelled"):
-                                    return
-                                if kind == "snapshot" and payload.get("state") in ("done", "failed", "cancelled"):
-                                    return
-                                if (
-                                    kind == "error"
-                                    and "tile" not in payload
-                                    and "task" not in payload
-                                    and "not found" in payload.get("message", "")
-                                ):
-                                    return
-                            kind, data, eid = "message", [], None
-                        elif line.startswith(":"):
+                    for message in source.iter_sse():
+                        if not message.data:
                             continue
-                        else:
-                            field, _, value = line.partition(":")
-                            value = value[1:] if value.startswith(" ") else value
-                            if field == "event":
-                                kind = value
-                            elif field == "data":
-                                data.append(value)
-                            elif field == "id":
-                                eid = value
+                        if message.id:
+                            last_id = message.id
+                        kind, payload = message.event, json.loads(message.data)
+                        yield kind, payload
+                        if kind in ("state", "snapshot") and payload.get("state") in ("done", "failed", "cancelled"):
+                            return
+                        job_gone = "tile" not in payload and "task" not in payload and "not found" in payload.get("message", "")
+                        if kind == "error" and job_gone:
+                            return
                 # The server ended the stream without a terminal state (deleted job): stop.
                 return
             except (httpx.TransportError, FarmError) as e:

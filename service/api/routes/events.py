@@ -1,4 +1,14 @@
-"""Live job events as Server-Sent Events (see `service.events`)."""
+"""Live job events as Server-Sent Events (see `service.events`).
+
+``Last-Event-ID`` resumes a stream after the event of that id (a stream entry
+id, ``<ms>-<seq>``). An id that is not one (another shape, or a part past
+2^64 - 1, which Redis refuses) is a 422 naming the header, before the stream
+starts: never a 200 cut short. A well-formed id past the job's last event
+was never sent for this job (it is another job's, or the events after it
+were lost with a Redis that restarted without them): the stream starts
+afresh, as a new connection does, with a ``snapshot`` of the job, so a
+client that resumes with it misses nothing.
+"""
 
 from __future__ import annotations
 
@@ -7,10 +17,22 @@ from sse_starlette.sse import EventSourceResponse
 from starlette.concurrency import run_in_threadpool
 
 from ...events import job_events
-from ..deps import Farm, error_responses, get_farm, require_client
+from ..deps import ApiError, Farm, error_responses, get_farm, require_client
 from .jobs import JobPath, _job_or_404
 
 router = APIRouter(prefix="/v1/jobs", tags=["events"], dependencies=[Depends(require_client)])
+
+_ID_PART_MAX = 2**64 - 1  # a stream id is two unsigned 64-bit numbers
+
+
+def _event_id(value: str) -> tuple[int, int]:
+    """(ms, seq) of a ``Last-Event-ID``; a 422 naming the header if Redis could not take it."""
+    ms, _, seq = value.partition("-")
+    # The header's pattern allows any Unicode digits; Redis reads ASCII ones only.
+    if not (ms.isascii() and seq.isascii()) or max(int(ms), int(seq)) > _ID_PART_MAX:
+        shown = value[:64].encode("ascii", "backslashreplace").decode()
+        raise ApiError(422, f"header.last-event-id: {shown} is not an event id (<ms>-<seq>, ASCII digits, each part below 2^64)")
+    return int(ms), int(seq)
 
 
 @router.get(
@@ -27,10 +49,17 @@ router = APIRouter(prefix="/v1/jobs", tags=["events"], dependencies=[Depends(req
 async def job_event_stream(
     request: Request,
     job_id: str = JobPath,
-    last_event_id: str | None = Header(default=None, pattern=r"^\d+-\d+$", description="resume after this event"),
+    last_event_id: str | None = Header(
+        default=None,
+        pattern=r"^\d+-\d+$",
+        description="resume after this event; one past the job's last event starts afresh, with a snapshot",
+    ),
     farm: Farm = Depends(get_farm),
 ):
     await run_in_threadpool(_job_or_404, farm, job_id, False)
+    if last_event_id is not None:
+        after = _event_id(last_event_id)
+        last_event_id = None if after > _event_id(await farm.events.last_id(job_id)) else f"{after[0]}-{after[1]}"
 
     async def snapshot():
         job = await run_in_threadpool(farm.queue.get_job, job_id, tiles=False)
