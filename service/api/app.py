@@ -4,9 +4,18 @@ The API never imports the worker or pyopencl: it starts fast and runs on a
 machine without OpenCL. Every error body is ``{"detail", "errors"}``
 (`jobs.ErrorBody`); request validation errors are 422 with one message per
 wrong field (``query.priority: ...``); Redis being unreachable is 503, so a
-client (or a worker) knows to retry. Request bodies have an idle deadline
-(`service.api.request_body`); the headers' deadline is the server's
-(`service.api.server`, what `clfarm serve` runs).
+client (or a worker) knows to retry. No error body names a file of the
+server's: paths in an error's text are replaced by ``<path>``
+(`service.api.redaction`).
+
+``/openapi.json``, ``/docs`` and ``/redoc`` need the client token (or the
+dashboard's session cookie, so a signed-in browser opens ``/docs``) when the
+farm has tokens, as every client route does; without tokens they are open,
+as everything is. The contract is also ``openapi.yaml`` in the repository.
+
+Request bodies have an idle deadline (`service.api.request_body`); the
+headers' deadline is the server's (`service.api.server`, what `clfarm serve`
+runs).
 """
 
 from __future__ import annotations
@@ -16,10 +25,11 @@ import logging
 from contextlib import asynccontextmanager
 
 import redis
-from fastapi import FastAPI, Request
+from fastapi import Depends, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
+from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
 from fastapi.openapi.utils import get_openapi
-from fastapi.responses import JSONResponse
+from fastapi.responses import HTMLResponse, JSONResponse
 from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
@@ -29,7 +39,8 @@ from ..scene import Scene
 from ..settings import Settings, get_settings
 from ..storage import Storage
 from .assembly import Assembler
-from .deps import ApiError, Farm
+from .deps import ApiError, Farm, require_client
+from .redaction import Redactor
 from .request_body import BodyIdleTimeout
 from .routes import assets, dashboard, events, health, jobs, metrics, photons, results, workers
 
@@ -43,25 +54,46 @@ def _field(loc: tuple) -> str:
     return out
 
 
-def _install_error_handlers(app: FastAPI) -> None:
+def _install_error_handlers(app: FastAPI, redact: Redactor) -> None:
+    def body(status: int, detail: str, errors: list[str], headers: dict | None = None) -> JSONResponse:
+        """Every error body, with the server's paths taken out (whoever raised it)."""
+        return JSONResponse({"detail": redact(detail), "errors": [redact(e) for e in errors]}, status_code=status, headers=headers)
+
     @app.exception_handler(ApiError)
     async def api_error(_: Request, e: ApiError):
-        return JSONResponse({"detail": e.detail, "errors": e.errors}, status_code=e.status, headers=e.headers)
+        return body(e.status, e.detail, e.errors, e.headers)
 
     @app.exception_handler(RequestValidationError)
     async def request_invalid(_: Request, e: RequestValidationError):
         errors = [f"{_field(tuple(err['loc']))}: {err['msg']}" for err in e.errors()]
-        return JSONResponse({"detail": "the request is invalid", "errors": errors}, status_code=422)
+        return body(422, "the request is invalid", errors)
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(_: Request, e: StarletteHTTPException):
-        return JSONResponse({"detail": str(e.detail), "errors": [str(e.detail)]}, status_code=e.status_code, headers=e.headers)
+        return body(e.status_code, str(e.detail), [str(e.detail)], e.headers)
 
     @app.exception_handler(redis.RedisError)
     async def redis_down(_: Request, e: redis.RedisError):
         log.warning("Redis error: %s", e)
         msg = f"Redis is unavailable: {e}"
-        return JSONResponse({"detail": msg, "errors": [msg]}, status_code=503, headers={"Retry-After": "1"})
+        return body(503, msg, [msg], {"Retry-After": "1"})
+
+
+def _install_docs(app: FastAPI) -> None:
+    """The contract and its two viewers, behind the client token when the farm has tokens."""
+    guarded = {"include_in_schema": False, "dependencies": [Depends(require_client)]}
+
+    @app.get("/openapi.json", **guarded)
+    def openapi_json() -> JSONResponse:
+        return JSONResponse(app.openapi())
+
+    @app.get("/docs", **guarded)
+    def swagger_ui() -> HTMLResponse:
+        return get_swagger_ui_html(openapi_url="/openapi.json", title=f"{app.title} - API")
+
+    @app.get("/redoc", **guarded)
+    def redoc() -> HTMLResponse:
+        return get_redoc_html(openapi_url="/openapi.json", title=f"{app.title} - API")
 
 
 def _openapi(app: FastAPI):
@@ -131,15 +163,19 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version=__version__,
         description="A distributed render farm: submit scenes, watch tiles render, download the OpenEXR.",
         lifespan=lifespan,
+        openapi_url=None,  # served by _install_docs, behind the client token
+        docs_url=None,
+        redoc_url=None,
     )
     app.state.farm = farm
-    _install_error_handlers(app)
+    _install_error_handlers(app, Redactor(settings.data))
     app.add_middleware(BodyIdleTimeout, seconds=settings.body_idle_timeout_seconds)
     for module in (assets, jobs, results, photons, events, workers, health, metrics):
         app.include_router(module.router)
     app.include_router(jobs.reader_router)
     app.include_router(dashboard.session_router)
     app.include_router(dashboard.router)
+    _install_docs(app)
     dashboard.mount_static(app)
     app.openapi = _openapi(app)
     return app

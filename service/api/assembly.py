@@ -9,6 +9,9 @@ tile back to the queue instead of failing the job.
 
 The preview of a running job keeps one `FilmAccumulator` per job (a few jobs,
 least recently used) and adds only the tiles finished since the last look.
+
+A failed assembly fails the job with the reason, which clients read: the
+server's paths in it are replaced by ``<path>`` (the log has them).
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from ..protocol.tile_result import TileResult
 from ..scene import Scene, tile_grid, validate_scene
 from ..settings import Settings
 from ..storage import Storage
+from .redaction import Redactor
 
 log = logging.getLogger("clfarm.api.assembly")
 
@@ -43,6 +47,7 @@ class Assembler:
         self._lock = threading.Lock()
         self._preview_lock = threading.Lock()  # one preview build at a time: accumulators are not thread-safe
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="assemble")
+        self._redact = Redactor(storage.root)
 
     # -- scenes -------------------------------------------------------------------------
     def scene(self, job_id: str) -> Scene | None:
@@ -92,7 +97,7 @@ class Assembler:
         except Exception as e:  # a failed assembly fails the job, with the reason
             log.exception("assembling job %s failed", job_id)
             try:
-                self.queue.abort_assembly(job_id, f"assembling the frame failed: {e}")
+                self.queue.abort_assembly(job_id, f"assembling the frame failed: {self._redact(str(e))}")
             except Exception:
                 log.exception("could not record the failure of job %s (its guard will lapse and it will be retried)", job_id)
 
