@@ -22,10 +22,11 @@ from __future__ import annotations
 
 import asyncio
 import logging
+from collections.abc import Mapping
 from contextlib import asynccontextmanager
 
 import redis
-from fastapi import Depends, FastAPI, Request
+from fastapi import APIRouter, Depends, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
 from fastapi.openapi.utils import get_openapi
@@ -55,7 +56,7 @@ def _field(loc: tuple) -> str:
 
 
 def _install_error_handlers(app: FastAPI, redact: Redactor) -> None:
-    def body(status: int, detail: str, errors: list[str], headers: dict | None = None) -> JSONResponse:
+    def body(status: int, detail: str, errors: list[str], headers: Mapping[str, str] | None = None) -> JSONResponse:
         """Every error body, with the server's paths taken out (whoever raised it)."""
         return JSONResponse({"detail": redact(detail), "errors": [redact(e) for e in errors]}, status_code=status, headers=headers)
 
@@ -81,19 +82,21 @@ def _install_error_handlers(app: FastAPI, redact: Redactor) -> None:
 
 def _install_docs(app: FastAPI) -> None:
     """The contract and its two viewers, behind the client token when the farm has tokens."""
-    guarded = {"include_in_schema": False, "dependencies": [Depends(require_client)]}
+    docs = APIRouter(include_in_schema=False, dependencies=[Depends(require_client)])
 
-    @app.get("/openapi.json", **guarded)
+    @docs.get("/openapi.json")
     def openapi_json() -> JSONResponse:
         return JSONResponse(app.openapi())
 
-    @app.get("/docs", **guarded)
+    @docs.get("/docs")
     def swagger_ui() -> HTMLResponse:
         return get_swagger_ui_html(openapi_url="/openapi.json", title=f"{app.title} - API")
 
-    @app.get("/redoc", **guarded)
+    @docs.get("/redoc")
     def redoc() -> HTMLResponse:
         return get_redoc_html(openapi_url="/openapi.json", title=f"{app.title} - API")
+
+    app.include_router(docs)
 
 
 def _openapi(app: FastAPI):
