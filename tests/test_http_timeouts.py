@@ -3,8 +3,9 @@
 With ``header_timeout_seconds`` and ``body_idle_timeout_seconds`` at 1 s, 20
 slow clients at once (request headers sent a byte at a time, on a fresh or a
 kept-alive connection; a body that stalls; a body that trickles with long
-gaps) each get a 408 and a closed connection, while an ordinary request is
-served beside them. What is asserted is that each one ends; the wait for it
+gaps; the rest of a body refused at once with 413, trickled) each get their
+answer (408, or the 413) and a closed connection, while an ordinary request
+is served beside them. What is asserted is that each one ends; the wait for it
 is generous, so a loaded machine only makes the test slower. An upload that
 keeps coming is not cut by either deadline, and a client that disconnects
 mid-upload is one line in the API's log.
@@ -85,10 +86,13 @@ def test_twenty_slow_clients_are_dropped_with_408(slow_farm):
     for _ in range(4):  # the same on a connection that has just been served a request
         first = b"GET /healthz HTTP/1.1\r\n" + host + b"\r\n"
         clients.append(SlowClient(slow_farm, b"GET /healthz HTTP/1.1\r\n" + host + b"X-Slow", drip=endless, first=first))
-    for i in range(5):  # a body that stops after 100 of its 5000 bytes
+    for i in range(4):  # a body that stops after 100 of its 5000 bytes
         clients.append(SlowClient(slow_farm, asset + bytes([i]) * 100))
-    for i in range(5):  # a body that trickles, with gaps longer than the idle timeout
+    for i in range(4):  # a body that trickles, with gaps longer than the idle timeout
         clients.append(SlowClient(slow_farm, asset + bytes([i]) * 10, drip=bytes([i]) * 5000, every=4.0))
+    too_large = asset.replace(b"Content-Length: 5000", b"Content-Length: 1000000000000")
+    for i in range(2):  # a body refused at once (413) that the client goes on trickling
+        clients.append(SlowClient(slow_farm, too_large + bytes([i]) * 10, drip=bytes([i]) * 5000))
 
     # An ordinary request is served while all 20 hold their connections.
     assert httpx.get(slow_farm.url + "/healthz", timeout=30).status_code == 200
@@ -108,8 +112,8 @@ def test_twenty_slow_clients_are_dropped_with_408(slow_farm):
             c.sock.close()
     assert not still_open, f"slow clients {still_open} were still connected after {GENEROUS:.0f} s"
     for i, c in enumerate(clients):
-        assert c.reply.startswith(b"HTTP/1.1 408 "), (i, c.reply[:200])
-        assert b"connection: close" in c.reply.lower(), (i, c.reply[:300])
+        assert c.reply.startswith(b"HTTP/1.1 413 " if i >= 18 else b"HTTP/1.1 408 "), (i, c.reply[:200])
+        assert i >= 18 or b"connection: close" in c.reply.lower(), (i, c.reply[:300])
     headers_reply = clients[0].reply.partition(b"\r\n\r\n")[2]
     body_reply = clients[10].reply.partition(b"\r\n\r\n")[2]
     assert b"header_timeout_seconds" in headers_reply and b"body_idle_timeout_seconds" in body_reply

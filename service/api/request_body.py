@@ -65,7 +65,7 @@ class BodyIdleTimeout:
                 started = True
             await send(message)
 
-        what = f"{scope['method']} {scope['path']}"
+        what = f"{scope['method']} {repr(scope['path'])[1:-1]}"  # escaped: a path may hold a newline (%0a)
         try:
             await self.app(scope, timed_receive, tracked_send)
         except BodyTimeout:

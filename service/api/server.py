@@ -2,15 +2,19 @@
 
 uvicorn closes an idle kept-alive connection (``timeout_keep_alive``) but has
 no deadline for the request line and headers, so a client that sends them a
-byte at a time (slowloris) holds a connection, and a task, for as long as it
-likes. `HeaderTimeoutProtocol` is uvicorn's own h11 protocol with one timer:
-armed when a connection opens and when a response ends (the next request's
-headers are due), cancelled when a request's headers are complete. When it
-fires before that, the client gets ``408 Request Timeout`` (if it had sent
-part of a request) and the connection is closed: ``header_timeout_seconds``,
-10 s by default. The body has its own deadline, between any two of its
-chunks, in the app (`service.api.request_body`). The protocol is always h11,
-whether or not httptools is installed, so the guard holds everywhere.
+byte at a time (slowloris) holds a connection for as long as it likes, and
+a few thousand such clients hold them all. `HeaderTimeoutProtocol` is
+uvicorn's own h11 protocol with one timer: armed when a connection opens
+and when the first byte of a next request arrives on a kept-alive one
+(between requests, uvicorn's keep-alive timeout applies), cancelled when the
+request's headers are complete. When it fires first, the client gets ``408
+Request Timeout`` (if it had sent part of a request) and the connection is
+closed: ``header_timeout_seconds``, 10 s by default. The same timer bounds
+what a client sends after its request was answered early (the rest of a body
+refused with 401 or 413). The body of a request being handled has its own
+deadline, between any two of its chunks, in the app
+(`service.api.request_body`). The protocol is always h11, whether or not
+httptools is installed, so the guard holds everywhere.
 """
 
 from __future__ import annotations
@@ -50,16 +54,15 @@ class HeaderTimeoutProtocol(H11Protocol):
         self._disarm_header_timer()
         super().connection_lost(exc)
 
+    def data_received(self, data: bytes) -> None:
+        if self._header_timer is None and not self._request_in_flight():
+            self._arm_header_timer()  # the first byte of the next request on a kept-alive connection
+        super().data_received(data)
+
     def handle_events(self) -> None:
         super().handle_events()
         if self._request_in_flight():
             self._disarm_header_timer()
-
-    def on_response_complete(self) -> None:
-        # Before uvicorn's own handling, which may go straight on to a pipelined request.
-        if not self.transport.is_closing():
-            self._arm_header_timer()
-        super().on_response_complete()
 
     def handle_websocket_upgrade(self, event) -> None:
         self._disarm_header_timer()  # the transport is another protocol's from here on
