@@ -377,20 +377,14 @@ def serve(
     fd: int | None = typer.Option(None, "--fd", hidden=True, help="serve on this inherited listening socket (clfarm up passes one)"),
 ):
     """Run the API (needs CLFARM_REDIS_URL, and CLFARM_REDIS_PASSWORD unless the URL has it, and a storage directory, CLFARM_DATA)."""
-    import socket
-
-    import uvicorn
-
-    from .api.app import create_app
+    from .api.server import serve as serve_api
 
     os.umask(0o077)  # the storage directory is the farm's only: files 0600, folders 0700
     settings = _settings(ctx, host=host, port=port)
     if not settings.redis_url:
         console.print("[red]clfarm serve needs a Redis[/]: set CLFARM_REDIS_URL (or run `clfarm up`)")
         raise typer.Exit(EXIT_UNREACHABLE) from None
-    config = uvicorn.Config(create_app(settings), host=settings.host, port=settings.port, log_level="warning", timeout_graceful_shutdown=5)
-    # With --fd the socket is already bound and listening (the farm that started us claimed the port).
-    uvicorn.Server(config).run(sockets=[socket.socket(fileno=fd)] if fd is not None else None)
+    serve_api(settings, fd)
 
 
 @app.command()
