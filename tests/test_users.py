@@ -114,7 +114,7 @@ def world(users):
 ROLES = ("owner", "other", "admin", "worker", "none")
 TOKENS = {"owner": ALICE, "other": BOB, "admin": ROOT, "worker": WORKER, "none": None}
 # ok: the route's own answer (not 401/403, not the hidden 404); hidden: exactly the 404 of a job or
-# asset that does not exist; 401/403; public: 200 for everyone; any: another module's (app.py's docs).
+# asset that does not exist; 401/403; public: 200 for everyone; any: no promise but no 5xx.
 CLIENT_ON_JOB = ("ok", "hidden", "ok", 403, 401)
 READER_ON_OBJECT = ("ok", "hidden", "ok", "ok", 401)
 WORKER_ONLY = (403, 403, 403, "ok", 401)
@@ -150,10 +150,10 @@ MATRIX: dict[tuple[str, str], tuple] = {
     ("DELETE", "/v1/session"): CLIENTS,
     ("GET", "/"): PUBLIC,
     ("GET", "/static"): PUBLIC,
-    ("GET", "/openapi.json"): ELSEWHERE,
-    ("GET", "/docs"): ELSEWHERE,
-    ("GET", "/docs/oauth2-redirect"): ELSEWHERE,
-    ("GET", "/redoc"): ELSEWHERE,
+    # The HTTP contract and its viewers: any client user, once tokens are set (service/api/app.py).
+    ("GET", "/openapi.json"): CLIENTS,
+    ("GET", "/docs"): CLIENTS,
+    ("GET", "/redoc"): CLIENTS,
 }
 MUTATING = {("POST", "/v1/jobs/{job_id}/cancel"), ("POST", "/v1/jobs/{job_id}/retry"), ("DELETE", "/v1/jobs/{job_id}")}
 
