@@ -20,10 +20,33 @@ from __future__ import annotations
 import json
 from collections.abc import AsyncIterator, Awaitable, Callable
 
+import redis.asyncio as aioredis
+
 from .jobs import TERMINAL_STATES
-from .protocol.queue import AsyncEvents
+from .protocol.connection import MAX_BLOCK_SECONDS
+from .protocol.keys import key
 
 TERMINAL = {s.value for s in TERMINAL_STATES}
+
+
+class AsyncEvents:
+    """Reads a job's event stream without tying up a thread (the SSE endpoint)."""
+
+    def __init__(self, client: aioredis.Redis, prefix: str = "clfarm"):
+        self.r = client
+        self.prefix = prefix
+
+    async def job_state(self, job_id: str) -> str | None:
+        return await self.r.hget(key(self.prefix, "job", job_id), "state")
+
+    async def read(self, job_id: str, after: str, block: float) -> list[tuple[str, str, dict]]:
+        ms = int(max(0.001, min(block, MAX_BLOCK_SECONDS)) * 1000)
+        res = await self.r.xread({key(self.prefix, "job", job_id, "events"): after}, count=500, block=ms)
+        return [(eid, f.get("type", ""), json.loads(f.get("data") or "{}")) for _, entries in res for eid, f in entries]
+
+    async def last_id(self, job_id: str) -> str:
+        last = await self.r.xrevrange(key(self.prefix, "job", job_id, "events"), count=1)
+        return last[0][0] if last else "0-0"
 
 
 def sse(event: str, data: dict, event_id: str | None = None) -> dict:

@@ -52,7 +52,7 @@ def test_a_non_finite_tile_time_changes_nothing_and_the_job_still_finishes(queue
     with pytest.raises(ValueError, match="seconds"):
         queue.complete("nan000", 0, task.fence, "w1", seconds)
     # The script itself refuses it before its first write (a caller that skips the Python check).
-    res = queue._complete(args=["clfarm", "nan000", 0, task.fence, "w1", repr(seconds), queue.lease_ms, "tile", "1.0"])
+    res = queue.scripts.complete(args=["clfarm", "nan000", 0, task.fence, "w1", repr(seconds), queue.lease_ms, "tile", "1.0"])
     assert res[0] == "invalid" and "seconds" in res[1]
     job = queue.get_job("nan000")
     assert job.state == "running" and job.tiles[0].state == "rendering" and job.counts.done == 0
@@ -61,7 +61,7 @@ def test_a_non_finite_tile_time_changes_nothing_and_the_job_still_finishes(queue
     assert queue.complete("nan000", 0, task.fence, "w1", 0.5)[0] == "finalize"
     with pytest.raises(ValueError, match="render_seconds"):
         queue.finish_assembly("nan000", float("nan"))
-    assert queue._finish(args=["clfarm", "nan000", "nan"]) == "invalid" and queue.get_job("nan000").state == "assembling"
+    assert queue.scripts.finish(args=["clfarm", "nan000", "nan"]) == "invalid" and queue.get_job("nan000").state == "assembling"
     assert queue.finish_assembly("nan000", 1.0) and queue.get_job("nan000").state == "done"
 
 
@@ -69,18 +69,18 @@ def test_scripts_with_bad_numbers_write_nothing(queue):
     queue.submit("bad000", priority=50, tiles=1, fields=FIELDS)
     before = queue.r.xpending("clfarm:tasks:050", "workers")["pending"]
     with pytest.raises(redis.ResponseError, match="claim"):
-        queue._claim(args=["clfarm", "w1", "nan", 3, 64, "a" * 16, "b" * 16, ""])
+        queue.scripts.claim(args=["clfarm", "w1", "nan", 3, 64, "a" * 16, "b" * 16, ""])
     with pytest.raises(redis.ResponseError, match="fences"):
-        queue._claim(args=["clfarm", "w1", 300, 3, 64, "a" * 16, "a" * 16, ""])
+        queue.scripts.claim(args=["clfarm", "w1", 300, 3, 64, "a" * 16, "a" * 16, ""])
     assert queue.r.xpending("clfarm:tasks:050", "workers")["pending"] == before == 0, "nothing was read from the stream"
     with pytest.raises(redis.ResponseError, match="heartbeat"):
-        queue._heartbeat(args=["clfarm", "w1", 3000, 3000, "inf", "host", "h"])
+        queue.scripts.heartbeat(args=["clfarm", "w1", 3000, 3000, "inf", "host", "h"])
     assert not queue.r.exists("clfarm:worker:w1") and queue.r.zscore("clfarm:workers", "w1") is None
     assert queue.get_job("bad000").tiles[0].state == "queued"
     task, _ = queue.claim("w1")
     args = ["clfarm", "w1", "bad000", 0, task.fence, task.stream, task.entry_id, "boom", "[1, {}]", 3, 3, queue.lease_ms, "tile"]
     with pytest.raises(redis.ResponseError, match="log lines"):
-        queue._fail(args=args)
+        queue.scripts.fail(args=args)
     job = queue.get_job("bad000")
     assert job.tiles[0].state == "rendering" and job.tiles[0].error is None and job.log == []
     assert queue.renew("w1", task) == "ok", "its entry is still pending"

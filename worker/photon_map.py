@@ -8,31 +8,20 @@ a power-of-two table and the photons sorted by bucket, so the device sees one
 distance tests: the kernel rejects photons farther than r_max.
 
 Photon lists travel as ``.npy`` bytes of a structured array (`PHOTON_DTYPE`):
-one per photon task on the farm, concatenated per pass.
+one per photon task on the farm, concatenated per pass. The format is defined once,
+in `service.protocol.photons`; this module uses it.
 """
 
 from __future__ import annotations
 
-import io
 from dataclasses import dataclass
 
 import numpy as np
 
-# pos, the surface normal (octahedral, 2x16 bits, as the kernels encode it), the incoming direction, power.
-PHOTON_DTYPE = np.dtype([("pos", np.float32, 3), ("normal", np.uint32), ("dir", np.float32, 3), ("power", np.float32, 3)])
+# The wire format is the control plane's (service.protocol.photons): the API validates and joins what workers send.
+from service.protocol.photons import PHOTON_DTYPE, photons_from_bytes, photons_to_bytes
 
-
-def photons_to_bytes(photons: np.ndarray) -> bytes:
-    buf = io.BytesIO()
-    np.save(buf, np.ascontiguousarray(photons, PHOTON_DTYPE), allow_pickle=False)
-    return buf.getvalue()
-
-
-def photons_from_bytes(data: bytes) -> np.ndarray:
-    arr = np.load(io.BytesIO(data), allow_pickle=False)
-    if arr.dtype != PHOTON_DTYPE or arr.ndim != 1:
-        raise ValueError("not a photon list (wrong dtype or shape)")
-    return arr
+__all__ = ["PHOTON_DTYPE", "PhotonGrid", "build_grid", "cell_hash", "photons_from_bytes", "photons_to_bytes", "radius_for_pass"]
 
 
 def cell_hash(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray, mask: int) -> np.ndarray:

@@ -22,7 +22,8 @@ from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from .. import __version__
-from ..protocol.queue import AsyncEvents, Queue, connect
+from ..events import AsyncEvents
+from ..protocol.queue import Queue, connect
 from ..scene import Scene
 from ..settings import Settings, get_settings
 from ..storage import Storage

@@ -18,7 +18,8 @@ from dataclasses import dataclass, field
 from fastapi import Depends, Request, Security
 from fastapi.security import APIKeyCookie, HTTPAuthorizationCredentials, HTTPBearer
 
-from ..protocol.queue import AsyncEvents, Queue
+from ..events import AsyncEvents
+from ..protocol.queue import Queue
 from ..settings import Settings
 from ..storage import Storage
 from ..users import ANONYMOUS, User, UserDirectory

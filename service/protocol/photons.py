@@ -1,10 +1,9 @@
 """A photon task's result on the wire: the ``.npy`` bytes of a structured photon array.
 
-This is the format `worker.photon_map` writes (`PHOTON_DTYPE`, `photons_to_bytes`)
-restated on the control-plane side, because the API validates and concatenates
-photon lists and must not import the worker (tests/test_farm_photon.py checks that
-the two definitions agree). A photon is (position, octahedral surface normal,
-incoming direction, power), 40 bytes.
+This is the one definition of the format: `worker.photon_map` writes and reads
+photon lists with `PHOTON_DTYPE`, `photons_to_bytes` and `photons_from_bytes` from
+here, and the API validates and concatenates them (it must not import the worker).
+A photon is (position, octahedral surface normal, incoming direction, power), 40 bytes.
 
 `check_photon_upload` is what the API accepts from a photon task that traced
 ``count`` photons with ``max_depth`` bounces: a 1-D array of this dtype with
@@ -19,6 +18,7 @@ import io
 
 import numpy as np
 
+# pos, the surface normal (octahedral, 2x16 bits, as the kernels encode it), the incoming direction, power.
 PHOTON_DTYPE = np.dtype([("pos", np.float32, 3), ("normal", np.uint32), ("dir", np.float32, 3), ("power", np.float32, 3)])
 
 # Slack for the .npy header (a few hundred bytes in practice).

@@ -1,0 +1,87 @@
+-- ARGV: P, worker, lease_ms, max_attempts, scan, fence, other fence, held ("stream entry,stream entry,...")
+local worker, lease_ms, max_attempts, scan = ARGV[2], tonumber(ARGV[3]), tonumber(ARGV[4]), tonumber(ARGV[5])
+local fence_a, fence_b = ARGV[6], ARGV[7]
+if not (count_arg(lease_ms) and count_arg(max_attempts) and count_arg(scan)) then return redis.error_reply('claim: bad numbers') end
+if fence_a == fence_b or fence_a == '' or fence_b == '' then return redis.error_reply('claim: two distinct fences are needed') end
+local held = {}
+for item in string.gmatch(ARGV[8] or '', '[^,]+') do held[item] = true end
+touch(lease_ms)
+local blocked = {}
+
+local function adopt(sk, e, takeover)
+  local id, arr = e[1], e[2]
+  local f = {}
+  for i = 1, #arr, 2 do f[arr[i]] = arr[i + 1] end
+  local jid, kind, n, ticket = f['job'], f['kind'] or 'tile', f['tile'], f['ticket']
+  if not (jid and n and ticket) then  -- not an entry of ours
+    drop_entry(sk, id)
+    return nil
+  end
+  local jk, tk = jkey(jid), tkey(jid, kind)
+  local state = redis.call('HGET', jk, 'state')
+  local ts = redis.call('HGET', tk, 's:' .. n)
+  local prev = redis.call('HGET', tk, 'w:' .. n)
+  -- This worker's own entry (a task it still holds: uploading, or rendered and waiting),
+  -- whose lease lapsed while it was busy: XAUTOCLAIM has just reset its idle time, which
+  -- is a renew. Not a takeover, not an attempt; the claim goes on to other work.
+  if takeover and prev == worker and held[sk .. ' ' .. id] then return nil end
+  if not active(state) or redis.call('HGET', tk, 't:' .. n) ~= ticket or ts == 'done' or ts == 'failed' then
+    drop_entry(sk, id)
+    return nil
+  end
+  if redis.call('SISMEMBER', jk .. ':blocklist', worker) == 1 then
+    table.insert(blocked, {sk, id, arr, jid, n, kind})
+    return nil
+  end
+  local attempts = redis.call('HINCRBY', tk, 'a:' .. n, 1)
+  if takeover then
+    emit(jid, 'takeover', ev(kind, n, {worker = worker, previous = prev or cjson.null, attempt = attempts}))
+    log_lines(jid, {task_name(kind, n) .. ': worker ' .. (prev or '?') .. ' stopped renewing its lease; taken over by ' .. worker})
+    if attempts > max_attempts then
+      drop_entry(sk, id)
+      fail_task(jid, kind, n, task_name(kind, n) .. ': its worker stopped renewing the lease on each of ' .. (attempts - 1) ..
+        ' attempts (last: ' .. (prev or '?') .. ')')
+      return nil
+    end
+  end
+  -- The fence is random (the caller's), so no one can guess another worker's; of the
+  -- two offered, the one that differs from the last claim's.
+  local fence = fence_a
+  if redis.call('HGET', tk, 'f:' .. n) == fence then fence = fence_b end
+  task_state(jid, kind, n, 'rendering')
+  redis.call('HSET', tk, 'f:' .. n, fence, 'w:' .. n, worker, 'ts:' .. n, NOW, 'x:' .. n, id, 'xs:' .. n, sk)
+  redis.call('HDEL', tk, 'p:' .. n)
+  if state == 'queued' then set_state(jid, 'running') end
+  emit(jid, kind, ev(kind, n, {state = 'rendering', worker = worker, attempt = attempts}))
+  return {sk, id, jid, n, fence, tostring(attempts), ticket, kind}
+end
+
+local result = nil
+-- In the grace after an outage of the queue, nothing is taken over (see touch).
+local takeovers = in_grace() and 0 or scan
+for _, b in ipairs(redis.call('ZREVRANGE', P .. ':bands', 0, -1)) do
+  local sk = band_key(b)
+  for i = 1, takeovers do
+    local ac = redis.call('XAUTOCLAIM', sk, 'workers', worker, lease_ms, '0-0', 'COUNT', 1)
+    if #ac[2] == 0 or not ac[2][1] then break end
+    result = adopt(sk, ac[2][1], true)
+    if result then break end
+  end
+  if result then break end
+  for i = 1, scan do
+    local rd = redis.call('XREADGROUP', 'GROUP', 'workers', worker, 'COUNT', 1, 'STREAMS', sk, '>')
+    if not rd then break end
+    result = adopt(sk, rd[1][2][1], false)
+    if result then break end
+  end
+  if result then break end
+  if redis.call('XLEN', sk) == 0 then redis.call('ZREM', P .. ':bands', b) end
+end
+-- Tasks of jobs this worker is blocklisted for go back, behind the others.
+for _, bl in ipairs(blocked) do
+  drop_entry(bl[1], bl[2])
+  redis.call('HSET', tkey(bl[4], bl[6]), 'x:' .. bl[5], redis.call('XADD', bl[1], '*', unpack(bl[3])))
+end
+if result then return result end
+local last = redis.call('XREVRANGE', P .. ':doorbell', '+', '-', 'COUNT', 1)
+return {'', last[1] and last[1][1] or '0-0'}

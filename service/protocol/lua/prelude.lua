@@ -1,0 +1,179 @@
+local P = ARGV[1]
+local T = redis.call('TIME')
+local NOW = tonumber(T[1]) * 1000 + math.floor(tonumber(T[2]) / 1000)
+local function jkey(jid) return P .. ':job:' .. jid end
+local function tkey(jid, kind) return P .. ':job:' .. jid .. ':' .. (kind or 'tile') .. 's' end
+-- Task kinds, prerequisites first. Tiles keep the historical field names.
+local KINDS = {'photon', 'tile'}
+local function cfield(kind, state) return (kind == 'tile' and 'n_' or kind .. '_n_') .. state end
+local function total_field(kind) return kind == 'tile' and 'tiles' or kind .. '_tasks' end
+local function total_of(jid, kind) return tonumber(redis.call('HGET', P .. ':job:' .. jid, total_field(kind)) or '0') end
+local function task_name(kind, n) return (kind == 'tile' and 'tile ' or kind .. ' task ') .. n end
+-- Event fields naming a task: {tile = n} for tiles, {kind = k, task = n} otherwise.
+local function ev(kind, n, t)
+  if kind == 'tile' then t.tile = tonumber(n) else t.kind = kind; t.task = tonumber(n) end
+  return t
+end
+local function band_key(pri) return P .. ':tasks:' .. string.format('%03d', tonumber(pri)) end
+
+local function emit(jid, kind, data)
+  redis.call('XADD', jkey(jid) .. ':events', 'MAXLEN', '~', '10000', '*', 'type', kind, 'data', cjson.encode(data))
+end
+
+local function set_state(jid, state)
+  local jk = jkey(jid)
+  local old = redis.call('HGET', jk, 'state')
+  if old == state then return end
+  local seq = redis.call('HGET', jk, 'seq')
+  if old then redis.call('ZREM', P .. ':jobs:' .. old, jid) end
+  redis.call('ZADD', P .. ':jobs:' .. state, seq, jid)
+  redis.call('HSET', jk, 'state', state, state .. '_at', NOW)
+  emit(jid, 'state', {state = state, previous = old or cjson.null})
+end
+
+local function task_state(jid, kind, n, new)
+  local tk = tkey(jid, kind)
+  local old = redis.call('HGET', tk, 's:' .. n)
+  if old == new then return old end
+  if old then redis.call('HINCRBY', jkey(jid), cfield(kind, old), -1) end
+  redis.call('HINCRBY', jkey(jid), cfield(kind, new), 1)
+  redis.call('HSET', tk, 's:' .. n, new)
+  return old
+end
+
+local function ensure_band(pri)
+  local sk = band_key(pri)
+  redis.pcall('XGROUP', 'CREATE', sk, 'workers', '0', 'MKSTREAM')
+  redis.call('ZADD', P .. ':bands', pri, pri)
+  return sk
+end
+
+local function enqueue(jid, kind, n, sk)
+  local tk = tkey(jid, kind)
+  local ticket = redis.call('HINCRBY', tk, 't:' .. n, 1)
+  local id = redis.call('XADD', sk, '*', 'job', jid, 'kind', kind, 'tile', n, 'ticket', ticket)
+  task_state(jid, kind, n, 'queued')
+  redis.call('HSET', tk, 'x:' .. n, id, 'xs:' .. n, sk)
+  redis.call('HDEL', tk, 'w:' .. n, 'p:' .. n)
+end
+
+local function ring()
+  redis.call('XADD', P .. ':doorbell', 'MAXLEN', '~', '100', '*', 'r', '1')
+end
+
+local function drop_entry(sk, id)
+  redis.call('XACK', sk, 'workers', id)
+  redis.call('XDEL', sk, id)
+end
+
+local function owns(sk, id, worker)
+  local p = redis.call('XPENDING', sk, 'workers', id, id, 1)
+  return #p > 0 and p[1][2] == worker
+end
+
+-- Remove the task entries of unfinished tiles that no worker holds (a held one
+-- is dropped by its worker's release, or at takeover, since its job is over).
+local function purge(jid)
+  for _, kind in ipairs(KINDS) do
+    local tk = tkey(jid, kind)
+    for n = 0, total_of(jid, kind) - 1 do
+      local id, sk = redis.call('HGET', tk, 'x:' .. n), redis.call('HGET', tk, 'xs:' .. n)
+      if id and sk and #redis.call('XPENDING', sk, 'workers', id, id, 1) == 0 then redis.call('XDEL', sk, id) end
+    end
+  end
+end
+
+-- Tasks neither done nor failed (waiting ones too) stop: the job has ended without them.
+-- One that waits in the queue for its retry after a failed attempt (it has an error) is
+-- failed; the others (never started, or cut short mid-attempt) are cancelled.
+local function abandon(jid)
+  purge(jid)
+  for _, kind in ipairs(KINDS) do
+    local tk = tkey(jid, kind)
+    for n = 0, total_of(jid, kind) - 1 do
+      local s = redis.call('HGET', tk, 's:' .. n)
+      if s == 'queued' and redis.call('HEXISTS', tk, 'e:' .. n) == 1 then
+        task_state(jid, kind, n, 'failed')
+      elseif s ~= 'done' and s ~= 'failed' then
+        task_state(jid, kind, n, 'cancelled')
+      end
+    end
+  end
+end
+
+local function fail_job(jid, msg)
+  redis.call('HSET', jkey(jid), 'error', msg)
+  set_state(jid, 'failed')
+  abandon(jid)
+  emit(jid, 'error', {message = msg})
+end
+
+local function fail_task(jid, kind, n, msg)
+  task_state(jid, kind, n, 'failed')
+  redis.call('HSET', tkey(jid, kind), 'e:' .. n, msg, 'te:' .. n, NOW)
+  fail_job(jid, msg)
+end
+
+-- Dependencies: enqueue every waiting task of `kind` and move the job's stage on.
+local function open_kind(jid, kind)
+  local jk, tk = jkey(jid), tkey(jid, kind)
+  local sk = ensure_band(redis.call('HGET', jk, 'priority'))
+  local total = total_of(jid, kind)
+  for n = 0, total - 1 do
+    if redis.call('HGET', tk, 's:' .. n) == 'waiting' then enqueue(jid, kind, n, sk) end
+  end
+  local stage = redis.call('HGET', jk, 'label:' .. kind) or kind
+  redis.call('HSET', jk, 'stage', stage)
+  emit(jid, 'stage', {stage = stage, kind = kind, tasks = total})
+  ring()
+end
+
+-- A task of `kind` is done (once per task): the kinds after it count it off.
+local function prerequisite_done(jid, kind)
+  local jk = jkey(jid)
+  for _, d in ipairs(KINDS) do
+    if redis.call('HGET', jk, 'after:' .. d) == kind and redis.call('HINCRBY', jk, 'deps:' .. d, -1) == 0 then
+      open_kind(jid, d)
+    end
+  end
+end
+
+local function log_lines(jid, lines)
+  local lk = jkey(jid) .. ':log'
+  for _, line in ipairs(lines) do redis.call('RPUSH', lk, line) end
+  redis.call('LTRIM', lk, -200, -1)
+end
+
+local function active(state) return state == 'queued' or state == 'running' end
+
+-- The user a stored owner names: jobs from before users ('token:<hash>', 'addr:<host>', none) are default's.
+local function owner_of(o)
+  if not o or o == '' or string.find(o, ':', 1, true) then return 'default' end
+  return o
+end
+
+-- Inputs are checked before the first write: Redis does not roll a script back, so a
+-- script that fails half-way (HINCRBYFLOAT of a NaN, say) would leave half its writes.
+local function finite(x) return type(x) == 'number' and x == x and x > -math.huge and x < math.huge end
+local function count_arg(x) local v = tonumber(x); return finite(v) and v >= 0 and v == math.floor(v) end
+
+-- The queue's own heartbeat. Every script that workers run (claim, renew, heartbeat,
+-- complete, fail, release) and the APIs' periodic recovery stamp p:clock's `seen`; in a
+-- farm some worker heartbeats every lease/4 at most. A silence of more than half a lease
+-- after which workers had been alive is an outage of the queue itself (Redis frozen,
+-- restarted, or cut off from everyone): every lease ran on while no one could renew, so
+-- takeovers wait one lease from the end of the silence (`grace_until`), in which every
+-- live worker renews. (A farm whose only worker died and that nothing else talked to looks
+-- the same: its tile is then taken over one lease later; nothing is lost.)
+local function touch(lease_ms)
+  local ck = P .. ':clock'
+  local last = tonumber(redis.call('HGET', ck, 'seen') or '')
+  if last and NOW - last > lease_ms / 2
+      and #redis.call('ZRANGEBYSCORE', P .. ':workers', last - lease_ms, '+inf', 'LIMIT', 0, 1) > 0 then
+    redis.call('HSET', ck, 'grace_until', NOW + lease_ms, 'outage_ms', NOW - last, 'outage_at', NOW)
+    redis.call('HINCRBY', ck, 'outages', 1)
+  end
+  if not last or NOW > last then redis.call('HSET', ck, 'seen', NOW) end
+end
+
+local function in_grace() return NOW < tonumber(redis.call('HGET', P .. ':clock', 'grace_until') or '0') end

@@ -1,0 +1,15 @@
+-- ARGV: P, worker, jid, n, fence, sk, id, progress, kind, lease_ms
+local worker, jid, n, fence, sk, id, progress = ARGV[2], ARGV[3], ARGV[4], ARGV[5], ARGV[6], ARGV[7], ARGV[8]
+local lease_ms = tonumber(ARGV[10])
+if not count_arg(lease_ms) then return redis.error_reply('renew: bad lease') end
+touch(lease_ms)
+local tk = tkey(jid, ARGV[9])
+local f, s, w = unpack(redis.call('HMGET', tk, 'f:' .. n, 's:' .. n, 'w:' .. n))
+if f ~= fence or w ~= worker then return 'lost' end
+-- This claim's own upload completed it (its entry is gone): nothing to renew, nothing lost.
+if s == 'done' then return 'done' end
+if not owns(sk, id, worker) then return 'lost' end
+redis.call('XCLAIM', sk, 'workers', worker, 0, id, 'JUSTID')
+if progress ~= '' then redis.call('HSET', tk, 'p:' .. n, progress) end
+if not active(redis.call('HGET', jkey(jid), 'state')) then return 'cancelled' end
+return 'ok'

@@ -1,0 +1,29 @@
+local jid = ARGV[2]
+local jk = jkey(jid)
+local state = redis.call('HGET', jk, 'state')
+if not state then return {'missing', '0'} end
+if state ~= 'failed' and state ~= 'cancelled' then return {state, '0'} end
+redis.call('DEL', jk .. ':blocklist', jk .. ':workerfails')
+redis.call('HDEL', jk, 'error')
+set_state(jid, 'queued')
+local sk = ensure_band(redis.call('HGET', jk, 'priority'))
+local count = 0
+for _, kind in ipairs(KINDS) do
+  local tk = tkey(jid, kind)
+  local waits = tonumber(redis.call('HGET', jk, 'deps:' .. kind) or '0')
+  for n = 0, total_of(jid, kind) - 1 do
+    if redis.call('HGET', tk, 's:' .. n) ~= 'done' then
+      redis.call('HSET', tk, 'a:' .. n, 0)
+      redis.call('HDEL', tk, 'e:' .. n)
+      if waits > 0 then
+        task_state(jid, kind, n, 'waiting')
+      else
+        enqueue(jid, kind, n, sk)
+        count = count + 1
+      end
+    end
+  end
+end
+ring()
+emit(jid, 'retry', {tiles = count})
+return {'ok', tostring(count)}

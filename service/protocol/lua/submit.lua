@@ -1,0 +1,42 @@
+-- ARGV: P, jid, priority, stages (JSON [{kind, tasks, label, after?}], prerequisites first), client_token, field, value, ...
+-- (the field 'owner' is the submitting user: the client token is an idempotency key per user)
+local jid, pri, stages, token = ARGV[2], tonumber(ARGV[3]), cjson.decode(ARGV[4]), ARGV[5]
+local owner = ''
+for i = 6, #ARGV, 2 do if ARGV[i] == 'owner' then owner = ARGV[i + 1] end end
+local user = owner_of(owner)
+local idem = P .. ':idem:' .. user .. ':' .. token
+if token ~= '' then
+  local existing = redis.call('GET', idem)
+  if not existing and user == 'default' then existing = redis.call('GET', P .. ':token:' .. token) end  -- from before users
+  if existing then return {'exists', existing} end
+end
+local jk = jkey(jid)
+local seq = redis.call('INCR', P .. ':seq')
+redis.call('HSET', jk, 'id', jid, 'seq', seq, 'priority', pri, 'tiles', 0, 'created_at', NOW,
+  'n_queued', 0, 'n_rendering', 0, 'n_done', 0, 'n_failed', 0, 'n_cancelled', 0)
+for i = 6, #ARGV, 2 do redis.call('HSET', jk, ARGV[i], ARGV[i + 1]) end
+if token ~= '' then
+  redis.call('SET', idem, jid)
+  redis.call('HSET', jk, 'client_token', token, 'idem_key', idem)
+end
+redis.call('ZADD', P .. ':jobs', seq, jid)
+redis.call('ZADD', P .. ':jobs:owner:' .. user, seq, jid)
+set_state(jid, 'queued')
+local sk = ensure_band(pri)
+local stage = nil
+for _, st in ipairs(stages) do
+  local kind, count = st['kind'], tonumber(st['tasks'])
+  redis.call('HSET', jk, total_field(kind), count, 'label:' .. kind, st['label'] or kind)
+  local waits = 0
+  if type(st['after']) == 'string' then
+    waits = total_of(jid, st['after'])
+    redis.call('HSET', jk, 'after:' .. kind, st['after'], 'deps:' .. kind, waits)
+  end
+  for n = 0, count - 1 do
+    if waits > 0 then task_state(jid, kind, n, 'waiting') else enqueue(jid, kind, n, sk) end
+  end
+  if waits == 0 and count > 0 and not stage then stage = st['label'] or kind end
+end
+redis.call('HSET', jk, 'stage', stage or '')
+ring()
+return {'created', jid}

@@ -1,0 +1,102 @@
+"""Turning the queue's hashes into the API's models (`Job`, `TileInfo`, `PhotonTaskInfo`, `WorkerInfo`).
+
+The fields are those of the key layout in `keys`: a job hash (counts
+``n_<state>`` and ``photon_n_<state>``, ``<state>_at`` times in ms) and its
+per-kind task hashes (``s:N``, ``a:N``, ... per task), and a worker's
+heartbeat hash. Reading never fails on an old or partial record: a missing
+field is its default.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ..jobs import Job, JobState, PhotonTaskInfo, TileCounts, TileInfo, TileState, WorkerInfo
+from ..users import owner_name
+
+
+def ms_to_s(v: Any) -> float | None:
+    return None if v in (None, "") else int(float(v)) / 1000.0
+
+
+def task_fields(hash_: dict, n: int) -> dict:
+    """The fields of task ``n`` of a task hash, as `TileInfo` keywords."""
+    g = lambda f: hash_.get(f"{f}:{n}")  # noqa: E731
+    prog = g("p")
+    frac = None
+    if prog:
+        done, _, tot = prog.partition("/")
+        frac = int(done) / int(tot) if tot and int(tot) else None
+    return dict(
+        index=n,
+        state=g("s") or TileState.queued,
+        attempts=int(g("a") or 0),
+        worker=g("w"),
+        error=g("e"),
+        seconds=float(g("sec")) if g("sec") else None,
+        started_at=ms_to_s(g("ts")),
+        finished_at=ms_to_s(g("te")),
+        progress=frac,
+    )
+
+
+def job_from(h: dict, log: list[str], blocklist: list[str], tiles_hash: dict | None, photons_hash: dict | None = None) -> Job:
+    """A job from its hash; its tiles and photon tasks too where their hashes are given."""
+    total = int(h.get("tiles", 0))
+    counts = TileCounts(total=total, **{s.value: max(0, int(h.get(f"n_{s.value}", 0))) for s in TileState})
+    n_photon = int(h.get("photon_tasks", 0))
+    photon_counts = None
+    if n_photon:
+        photon_counts = TileCounts(total=n_photon, **{s.value: max(0, int(h.get(f"photon_n_{s.value}", 0))) for s in TileState})
+    tiles = photon_tasks = None
+    if tiles_hash is not None:
+        tiles = [TileInfo(**task_fields(tiles_hash, n)) for n in range(total)]
+    if photons_hash is not None and n_photon:
+        chunks = max(1, int(h.get("photon_chunks", 1)))
+        photon_tasks = [PhotonTaskInfo(pass_index=n // chunks, chunk=n % chunks, **task_fields(photons_hash, n)) for n in range(n_photon)]
+    rs = h.get("render_seconds")
+    return Job(
+        id=h["id"],
+        name=h.get("name", ""),
+        state=h["state"],
+        priority=int(h.get("priority", 0)),
+        client_token=h.get("client_token"),
+        owner=owner_name(h.get("owner")),
+        scene_sha256=h.get("scene_sha256", ""),
+        width=int(h.get("width", 0)),
+        height=int(h.get("height", 0)),
+        spp=int(h.get("spp", 0)),
+        tile_size=int(h.get("tile_size", 0)),
+        counts=counts,
+        stage=h.get("stage") or None,
+        photon_counts=photon_counts,
+        created_at=ms_to_s(h.get("created_at")) or 0.0,
+        **{f"{s.value}_at": ms_to_s(h.get(f"{s.value}_at")) for s in JobState},
+        error=h.get("error"),
+        log=log,
+        blocklist=blocklist,
+        render_seconds=float(rs) if rs else None,
+        tiles=tiles,
+        photon_tasks=photon_tasks,
+    )
+
+
+def worker_from(wid: str, score: float, h: dict, now: float, lease_ms: int) -> WorkerInfo:
+    """A worker from its heartbeat hash; ``score`` is its last heartbeat (ms), ``now`` the Redis clock (s)."""
+    last = score / 1000.0
+    return WorkerInfo(
+        id=wid,
+        host=h.get("host", ""),
+        pid=int(h["pid"]) if h.get("pid") else None,
+        device=h.get("device", ""),
+        compute_units=int(h["compute_units"]) if h.get("compute_units") else None,
+        alive=now - last < lease_ms / 1000.0,
+        last_seen=last,
+        started_at=ms_to_s(h.get("started_at")),
+        job=h.get("job") or None,
+        tile=int(h["tile"]) if h.get("tile") else None,
+        photon_task=int(h["photon_task"]) if h.get("photon_task") else None,
+        tiles_done=int(h.get("tiles_done", 0)),
+        tiles_failed=int(h.get("tiles_failed", 0)),
+        scenes_built=int(h.get("scenes_built", 0)),
+    )

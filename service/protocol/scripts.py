@@ -1,0 +1,85 @@
+"""The queue's Lua scripts: ``lua/<name>.lua``, each run after the shared ``lua/prelude.lua``.
+
+Every change to the queue's state is one of these scripts, so that it is atomic
+and reports itself (an event on the job's stream) in the same step. Every script
+gets the key prefix as ``ARGV[1]``; the prelude binds it (``P``), reads the Redis
+clock once (``NOW``, ms) and defines the helpers the scripts share (key names,
+state changes, enqueueing, the queue's heartbeat ``touch``).
+
+*All or nothing*: Redis does not undo a script that fails half-way, so every
+script checks its inputs (numbers finite, counts whole) before its first
+write, and the Python methods check them before calling.
+
+The files are package data (``pyproject.toml``), read once per process;
+`Scripts` registers every one on a client (``register_script`` only hashes the
+source: the script is sent on its first call, and again after a Redis restart).
+A new script is a new ``.lua`` file plus its name in `SCRIPT_NAMES` and `Scripts`.
+"""
+
+from __future__ import annotations
+
+from functools import cache
+from importlib import resources
+
+from redis.commands.core import Script
+
+SCRIPT_NAMES = (
+    "submit",
+    "claim",
+    "renew",
+    "complete",
+    "fail",
+    "release",
+    "cancel",
+    "retry",
+    "delete",
+    "recover",
+    "finish",
+    "reopen",
+    "abort",
+    "heartbeat",
+    "now",
+    "owned_count",
+    "own",
+    "index_owners",
+)
+
+
+@cache
+def lua_file(name: str) -> str:
+    """The text of ``lua/<name>.lua``."""
+    return resources.files(__package__).joinpath("lua", f"{name}.lua").read_text(encoding="utf-8")
+
+
+def source(name: str) -> str:
+    """The full source of script ``name``: the prelude, then its own file."""
+    if name not in SCRIPT_NAMES:
+        raise ValueError(f"unknown script {name!r}")
+    return lua_file("prelude") + "\n" + lua_file(name)
+
+
+class Scripts:
+    """Every script of `SCRIPT_NAMES`, registered on one client; call one as ``scripts.claim(args=[prefix, ...])``."""
+
+    submit: Script
+    claim: Script
+    renew: Script
+    complete: Script
+    fail: Script
+    release: Script
+    cancel: Script
+    retry: Script
+    delete: Script
+    recover: Script
+    finish: Script
+    reopen: Script
+    abort: Script
+    heartbeat: Script
+    now: Script
+    owned_count: Script
+    own: Script
+    index_owners: Script
+
+    def __init__(self, client):
+        for name in SCRIPT_NAMES:
+            setattr(self, name, client.register_script(source(name)))
