@@ -2,7 +2,7 @@
 
 In a farm some worker heartbeats every lease/4 at most, so a silence of the whole
 queue means Redis itself was away (see "Outages of the queue" in
-`service.protocol.queue`). A queue-level test that lets one worker's lease lapse
+`service.protocol.worker_registration`). A queue-level test that lets one worker's lease lapse
 while another stays alive keeps that other one heartbeating with `heartbeating`.
 """
 

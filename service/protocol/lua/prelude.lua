@@ -1,3 +1,5 @@
+-- Prepended to every script by service/protocol/scripts.py. Every script gets the key prefix as ARGV[1];
+-- NOW is the Redis clock in ms, read once. Shared helpers follow.
 local P = ARGV[1]
 local T = redis.call('TIME')
 local NOW = tonumber(T[1]) * 1000 + math.floor(tonumber(T[2]) / 1000)
