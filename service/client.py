@@ -22,8 +22,11 @@ from typing import Any
 import httpx
 from httpx_sse import connect_sse
 
+from .jobs import TERMINAL_STATES
 from .scene import validate_scene
 from .scene.limits import Limits
+
+_TERMINAL = frozenset(state.value for state in TERMINAL_STATES)
 
 
 class FarmError(RuntimeError):
@@ -154,7 +157,7 @@ class FarmClient:
                             last_id = message.id
                         kind, payload = message.event, json.loads(message.data)
                         yield kind, payload
-                        if kind in ("state", "snapshot") and payload.get("state") in ("done", "failed", "cancelled"):
+                        if kind in ("state", "snapshot") and payload.get("state") in _TERMINAL:
                             return
                         job_gone = "tile" not in payload and "task" not in payload and "not found" in payload.get("message", "")
                         if kind == "error" and job_gone:
