@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import threading
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from service.settings import Settings, get_settings
 
@@ -21,6 +22,10 @@ def _prepare_environment(settings: Settings) -> None:
     os.makedirs(os.environ["POCL_CACHE_DIR"], exist_ok=True)
 
 
+if TYPE_CHECKING:
+    import pyopencl as cl
+
+
 class DeviceError(RuntimeError):
     pass
 
@@ -29,9 +34,9 @@ class DeviceError(RuntimeError):
 class Device:
     """An OpenCL context, queue and program cache on one device."""
 
-    ctx: object
-    queue: object
-    device: object
+    ctx: cl.Context
+    queue: cl.CommandQueue
+    device: cl.Device
     platform_name: str
     local_size: int
     _programs: dict = field(default_factory=dict)
