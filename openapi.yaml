@@ -1981,6 +1981,50 @@ components:
       - alive
       - last_seen
       title: WorkerInfo
+    Animation:
+      additionalProperties: false
+      properties:
+        start:
+          default: 1
+          description: the first frame (the scene's frame numbers)
+          maximum: 1000000
+          minimum: -1000000
+          title: Start
+          type: integer
+        end:
+          default: 1
+          description: the last frame, inclusive (>= start)
+          maximum: 1000000
+          minimum: -1000000
+          title: End
+          type: integer
+        step:
+          default: 1
+          description: 'render every step-th frame from start: start, start + step, … up to end'
+          minimum: 1
+          title: Step
+          type: integer
+        fps:
+          default: 24.0
+          description: frames per second when the sequence plays
+          exclusiveMinimum: 0.0
+          maximum: 1000.0
+          title: Fps
+          type: number
+        static_noise:
+          default: false
+          description: 'the same noise on every frame (the seed as written); false: each frame''s seed is a hash of the seed
+            and the frame'
+          title: Static Noise
+          type: boolean
+        tracks:
+          description: keyframe tracks, each animating one field of the scene
+          items:
+            $ref: '#/components/schemas/Track'
+          title: Tracks
+          type: array
+      title: Animation
+      type: object
     BlinnPhong:
       additionalProperties: false
       properties:
@@ -2255,6 +2299,13 @@ components:
           exclusiveMinimum: 0.0
           title: Far
           type: number
+        shutter:
+          anyOf:
+          - $ref: '#/components/schemas/Shutter'
+          - type: 'null'
+          default: null
+          description: motion blur's shutter interval, in frames relative to each frame (docs/animation.md); refused until
+            motion blur is implemented, unless it opens and closes at once
       required:
       - eye
       - target
@@ -2711,6 +2762,32 @@ components:
           title: Filter
           type: string
       title: ImageTexture
+      type: object
+    Key:
+      additionalProperties: false
+      properties:
+        frame:
+          description: the time of this key, in the scene's frame numbers (may be fractional or outside the range)
+          maximum: 1000000
+          minimum: -1000000
+          title: Frame
+          type: number
+        value:
+          description: 'the target''s value at this frame: a number, a list of numbers (a vector or colour), or for a shape''s
+            transform an object of translate/rotate/scale or matrix'
+          oneOf:
+          - type: number
+          - items:
+              type: number
+            maxItems: 16
+            minItems: 2
+            type: array
+          - $ref: '#/components/schemas/TransformKey'
+          title: Value
+      required:
+      - frame
+      - value
+      title: Key
       type: object
     Matrix:
       additionalProperties: false
@@ -3421,6 +3498,34 @@ components:
       - scale
       title: Scale
       type: object
+    Shutter:
+      additionalProperties: false
+      description: 'When the camera''s shutter is open, in frames relative to the frame: frame k sees times [k + open, k +
+        close].
+
+
+        Motion blur is designed (docs/animation.md) but not implemented: a shutter
+
+        that is open for a while (close > open) is refused, so that no farm renders
+
+        a sharp frame that was asked to be blurred.'
+      properties:
+        open:
+          default: 0.0
+          description: when the shutter opens, in frames relative to the frame (e.g. -0.25)
+          maximum: 1.0
+          minimum: -1.0
+          title: Open
+          type: number
+        close:
+          default: 0.0
+          description: when it closes, in frames relative to the frame (>= open; e.g. 0.25)
+          maximum: 1.0
+          minimum: -1.0
+          title: Close
+          type: number
+      title: Shutter
+      type: object
     Sphere:
       additionalProperties: false
       properties:
@@ -3536,6 +3641,129 @@ components:
           title: Radius
           type: number
       title: TentFilter
+      type: object
+    Track:
+      additionalProperties: false
+      properties:
+        target:
+          description: 'the field this track animates, by its path in the scene: `camera.eye`, `shapes[3].transform`, `lights[0].intensity`,
+            `materials.red.reflectance`, `shapes[2].material.ior`'
+          maxLength: 300
+          minLength: 1
+          title: Target
+          type: string
+        interpolation:
+          default: linear
+          description: 'how values between keys are read: `step` (hold the last key), `linear`, `cubic` (natural cubic spline:
+            value, first and second derivative continuous) or `catmull_rom` (through the keys, first derivative continuous);
+            rotations are slerped (held under `step`)'
+          enum:
+          - step
+          - linear
+          - cubic
+          - catmull_rom
+          title: Interpolation
+          type: string
+        keys:
+          description: the keyframes, in strictly increasing frame order
+          items:
+            $ref: '#/components/schemas/Key'
+          minItems: 1
+          title: Keys
+          type: array
+      required:
+      - target
+      - keys
+      title: Track
+      type: object
+    TransformKey:
+      additionalProperties: false
+      description: 'A shape''s transform at a key: scale, then rotate, then translate (glTF''s TRS), or a matrix.'
+      properties:
+        translate:
+          anyOf:
+          - maxItems: 3
+            minItems: 3
+            prefixItems:
+            - type: number
+            - type: number
+            - type: number
+            type: array
+          - type: 'null'
+          default: null
+          description: 'offset added to every point (world units); none: no offset'
+          title: Translate
+        rotate:
+          anyOf:
+          - maxItems: 4
+            minItems: 4
+            prefixItems:
+            - type: number
+            - type: number
+            - type: number
+            - type: number
+            type: array
+          - type: 'null'
+          default: null
+          description: 'rotation as a quaternion [x, y, z, w] (glTF''s order; normalised, any non-zero length); none: no rotation'
+          title: Rotate
+        scale:
+          anyOf:
+          - maxItems: 3
+            minItems: 3
+            prefixItems:
+            - type: number
+            - type: number
+            - type: number
+            type: array
+          - type: 'null'
+          default: null
+          description: 'per-axis factors, or one number for a uniform scale; none: 1'
+          title: Scale
+        matrix:
+          anyOf:
+          - maxItems: 4
+            minItems: 4
+            prefixItems:
+            - maxItems: 4
+              minItems: 4
+              prefixItems:
+              - type: number
+              - type: number
+              - type: number
+              - type: number
+              type: array
+            - maxItems: 4
+              minItems: 4
+              prefixItems:
+              - type: number
+              - type: number
+              - type: number
+              - type: number
+              type: array
+            - maxItems: 4
+              minItems: 4
+              prefixItems:
+              - type: number
+              - type: number
+              - type: number
+              - type: number
+              type: array
+            - maxItems: 4
+              minItems: 4
+              prefixItems:
+              - type: number
+              - type: number
+              - type: number
+              - type: number
+              type: array
+            type: array
+          - type: 'null'
+          default: null
+          description: 'instead of translate, rotate and scale: a row-major 4x4 affine matrix (interpolated through its polar
+            decomposition)'
+          title: Matrix
+      title: TransformKey
       type: object
     Translate:
       additionalProperties: false
@@ -3830,6 +4058,12 @@ components:
           - type: 'null'
           default: null
           description: a density grid (drawn by the volume integrator)
+        animation:
+          anyOf:
+          - $ref: '#/components/schemas/Animation'
+          - type: 'null'
+          default: null
+          description: 'a frame range and keyframe tracks (docs/animation.md); none: a still, the same at every frame'
       required:
       - camera
       - film

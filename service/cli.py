@@ -546,6 +546,7 @@ def render(
     output: Path = typer.Option(..., "-o", "--output", help="the EXR to write"),
     spp: int | None = typer.Option(None, "--spp", min=1, help="override the samples per pixel"),
     preview: Path | None = typer.Option(None, "--preview", help="also write a PNG preview"),
+    frame: int | None = typer.Option(None, "--frame", help="render this frame of the scene's animation as a still"),
     in_process: bool = typer.Option(False, "--in-process", help="render in this process, without a farm"),
     n_workers: int = typer.Option(1, "--workers", min=1, help="workers of the temporary farm"),
     allow_outside: bool = typer.Option(False, "--allow-outside-files", help=_ALLOW_OUTSIDE_HELP),
@@ -553,9 +554,11 @@ def render(
     """Render a scene to an EXR: through the configured farm, or a temporary local one."""
     from .client import apply_overrides, check_named_files, load_scene_file
     from .scene import validate_scene
+    from .scene.timeline import frame_document
 
     settings = _settings(ctx)
     data = apply_overrides(load_scene_file(scene), spp)
+    data = frame_document(data, frame, settings.limits)  # frame K as a still scene; every path below renders stills
     # A bad scene, or a file it names that is missing or outside its folder, fails here, before any farm starts.
     check_named_files(validate_scene(data, settings.limits), scene.parent, allow_outside=allow_outside)
     if in_process:

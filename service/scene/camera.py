@@ -17,6 +17,7 @@ import math
 import numpy as np
 from pydantic import Field, model_validator
 
+from .animation import Shutter
 from .types import ContractModel, Vec3
 
 
@@ -39,6 +40,11 @@ class Camera(ContractModel):
     )
     far: float = Field(
         default=1e4, gt=0.0, description="far clip distance (world units) of the EXR's `worldToNDC` matrix only; rays are not clipped"
+    )
+    shutter: Shutter | None = Field(
+        default=None,
+        description="motion blur's shutter interval, in frames relative to each frame (docs/animation.md); "
+        "refused until motion blur is implemented, unless it opens and closes at once",
     )
 
     @model_validator(mode="after")

@@ -69,6 +69,8 @@ FIELD_LIMITS: dict[str, tuple[str, ...]] = {
     "Volume.asset": ("max_volume_voxels",),
     "ImageTexture.file": ("max_texture_texels",),
     "ImageTexture.asset": ("max_texture_texels",),
+    "Animation.end": ("max_frames",),
+    "Animation.tracks": ("max_animation_keys",),
 }
 
 # Modules whose documented aliases (``Name = Annotated[...]`` followed by a docstring) the

@@ -15,6 +15,7 @@ from typing import Any
 
 from pydantic import Field, ValidationError, ValidationInfo, model_validator
 
+from .animation import Animation
 from .camera import Camera
 from .errors import SceneError, format_validation_error
 from .film import Film
@@ -25,6 +26,7 @@ from .limits import DEFAULT_LIMITS, Limits, limits_of
 from .materials import Diffuse, Material
 from .shapes import Mesh, Shape, Sphere
 from .textures import ImageTexture, Texture
+from .timeline import check_animation
 from .types import ContractModel
 from .volume import Volume
 
@@ -50,6 +52,10 @@ class Scene(ContractModel):
         default_factory=list, description="lights that are not shapes: point lights and at most one environment light"
     )
     volume: Volume | None = Field(default=None, description="a density grid (drawn by the volume integrator)")
+    animation: Animation | None = Field(
+        default=None,
+        description="a frame range and keyframe tracks (docs/animation.md); none: a still, the same at every frame",
+    )
 
     @model_validator(mode="after")
     def _cross_checks(self, info: ValidationInfo) -> Scene:
@@ -81,6 +87,14 @@ class Scene(ContractModel):
             errors.append(((), "the scene has no shapes and no lights"))
         if errors:
             raise SceneError([f"{loc[0]}: {msg}" if loc else msg for loc, msg in errors])
+        return self
+
+    @model_validator(mode="after")
+    def _animation_checks(self, info: ValidationInfo) -> Scene:
+        # Runs after the cross-checks: the tracks' targets are resolved against a scene that is otherwise valid.
+        problems = check_animation(self, limits_of(info))
+        if problems:
+            raise SceneError(problems)
         return self
 
     # -- derived facts -------------------------------------------------------------

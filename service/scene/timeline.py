@@ -1,0 +1,385 @@
+"""Evaluating an animated scene at a time: ``scene_at(scene, k)`` is frame k as a still scene.
+
+The invariant: an animated scene evaluated at time t is a still scene, and
+frame k of a sequence is a still render of ``scene_at(scene, k)``. So every
+part of the farm that renders a frame (the CLI's ``render --frame K``, and the
+farm's (frame, tile) tasks to come) calls this one function and then the
+still path it already has; nothing else knows about tracks.
+
+``scene_at`` sets every track's target to the track's value at k
+(`interpolation`), re-validates what changed, sets ``integrator.seed`` to
+`frame_seed` (unless ``animation.static_noise``) and reduces the ``animation``
+block to that frame. A scene without an ``animation`` block is the same at
+every frame.
+
+Target paths (`resolve`): ``camera.FIELD``, ``shapes[i].FIELD``,
+``shapes[i].material.FIELD`` (an inline material), ``lights[i].FIELD`` and
+``materials.NAME.FIELD``. A field is animatable when it holds a number, a
+vector or colour of numbers, or is a shape's ``transform``; the keys must be of
+that kind (a number for a number, a list as long as the vector). A field
+that is unset (a shape's ``emission``) takes whatever its type accepts.
+
+Validation (`check_animation`, run by `Scene`): every track's target exists
+and fits its keys, and every frame of the range evaluates to a valid scene
+(a cubic track can overshoot its keys: a reflectance above 1, a field of view
+of 180°), so nothing a farm will render is refused later. The values are
+re-checked by the field's own type (bounds, finiteness) and the object that
+holds them by its model (a camera's ``up`` not along its view, a sphere's
+uniform scale); an inline mesh only by its transform's and emission's types,
+since its own checks are about its vertices, which do not move.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import re
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Annotated, Any
+
+import numpy as np
+from pydantic import BaseModel, TypeAdapter, ValidationError
+
+from .animation import Animation, Track, TransformKey
+from .errors import SceneError, format_validation_error
+from .interpolation import affine_matrix, interpolate, normalize_quaternion, polar_decomposition, slerp_keys
+from .limits import DEFAULT_LIMITS, Limits
+
+if TYPE_CHECKING:
+    from .scene import Scene
+
+_ROOTS = ("camera", "shapes", "lights", "materials")
+_INDEXED = re.compile(r"^(shapes|lights)\[(\d+)\]\.(.+)$")
+_FIELD = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+# -- the per-frame seed ----------------------------------------------------------------------------
+def frame_seed(seed: int, frame: int) -> int:
+    """The sample seed of frame ``frame``: the first 4 bytes (little-endian) of
+    sha256("clfarm-frame-seed" ‖ seed as u32 LE ‖ frame as i64 LE), an integer in [0, 2³²)."""
+    blob = b"clfarm-frame-seed" + int(seed).to_bytes(4, "little") + int(frame).to_bytes(8, "little", signed=True)
+    return int.from_bytes(hashlib.sha256(blob).digest()[:4], "little")
+
+
+# -- target paths -------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Target:
+    """Where a track writes: the object that holds the field (by its steps from the scene) and the field."""
+
+    owner: tuple  # ("camera",), ("shapes", 3), ("shapes", 3, "material"), ("lights", 0), ("materials", "red")
+    field: str
+    kind: str  # "number", "vector" (with `length`), "transform" or "any" (an unset field: its type decides)
+    length: int = 0
+
+
+def _owner_name(owner: tuple) -> str:
+    out = ""
+    for step in owner:
+        if isinstance(step, int):
+            out += f"[{step}]"
+        else:
+            out += ("." if out else "") + step
+    return out
+
+
+def _walk(scene: Scene, owner: tuple) -> Any:
+    obj: Any = scene
+    for step in owner:
+        if isinstance(step, int):
+            obj = obj[step]
+        elif isinstance(obj, dict):
+            obj = obj[step]
+        else:
+            obj = getattr(obj, step)
+    return obj
+
+
+def resolve(scene: Scene, path: str) -> Target:
+    """The `Target` a track's ``target`` names; ValueError saying what is wrong with the path."""
+    owner: tuple
+    if path.startswith("camera."):
+        owner, field = ("camera",), path[len("camera.") :]
+    elif path.startswith("materials."):
+        name, _, field = path[len("materials.") :].rpartition(".")
+        if not name:
+            raise ValueError(f"{path}: name a material's field, as materials.NAME.FIELD")
+        if name not in scene.materials:
+            known = ", ".join(sorted(scene.materials)) or "none defined"
+            raise ValueError(f"materials.{name} does not exist (known: {known})")
+        owner = ("materials", name)
+    elif m := _INDEXED.match(path):
+        root, index, field = m.group(1), int(m.group(2)), m.group(3)
+        items = getattr(scene, root)
+        if index >= len(items):
+            raise ValueError(f"{root}[{index}] does not exist (the scene has {len(items)} {root})")
+        owner = (root, index)
+        if field.startswith("material."):
+            material = items[index].material
+            if isinstance(material, str):
+                raise ValueError(f"{root}[{index}].material is the named material '{material}': animate materials.{material}.FIELD instead")
+            owner, field = (root, index, "material"), field[len("material.") :]
+    else:
+        raise ValueError(f"{path}: a target starts with camera., shapes[i]., lights[i]. or materials.NAME.")
+    if not _FIELD.match(field):
+        raise ValueError(f"{path}: '{field}' is not a field name")
+    obj = _walk(scene, owner)
+    where = _owner_name(owner)
+    if field not in type(obj).model_fields:
+        kind = getattr(obj, "type", None)
+        what = f"a {kind} {type(obj).__name__.lower()}" if isinstance(kind, str) else f"the {type(obj).__name__.lower()}"
+        raise ValueError(f"{where}.{field} does not exist ({what} has no field '{field}')")
+    value = getattr(obj, field)
+    if field == "transform" and owner[0] == "shapes" and len(owner) == 2:
+        return Target(owner, field, "transform")
+    if value is None:
+        return Target(owner, field, "any")
+    if isinstance(value, float):
+        return Target(owner, field, "number")
+    if isinstance(value, tuple) and value and all(isinstance(c, float) for c in value):
+        return Target(owner, field, "vector", len(value))
+    what = "a texture" if isinstance(value, BaseModel) else type(value).__name__
+    raise ValueError(f"{where}.{field} is not animatable (it holds {what}; a track animates numbers, vectors, colours and transforms)")
+
+
+def _kind_problem(target: Target, track: Track) -> str | None:
+    """Why the track's keys do not fit its target, or None."""
+    key = track.keys[0]
+    kind = key.kind()
+    if target.kind == "any":
+        return None if kind != "transform" else "only a shape's transform takes transform keys"
+    if target.kind == "transform":
+        return None if kind == "transform" else "a transform takes transform keys ({translate, rotate, scale} or {matrix})"
+    if kind == "transform":
+        return f"takes a {'number' if target.kind == 'number' else f'list of {target.length} numbers'}, not a transform"
+    if target.kind == "number" and kind != "number":
+        return f"takes a number, not a list of {len(key.value)}"  # type: ignore[arg-type]
+    if target.kind == "vector":
+        if kind == "number":
+            return f"takes a list of {target.length} numbers, not a number"
+        if len(key.value) != target.length:  # type: ignore[arg-type]
+            return f"takes a list of {target.length} numbers, not {len(key.value)}"  # type: ignore[arg-type]
+    return None
+
+
+# -- evaluating a track ----------------------------------------------------------------------------------
+def _transform_parts(key: TransformKey) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    if key.matrix is not None:
+        return polar_decomposition(key.matrix)
+    translate = np.asarray(key.translate if key.translate is not None else (0.0, 0.0, 0.0), dtype=np.float64)
+    rotate = normalize_quaternion(key.rotate if key.rotate is not None else (0.0, 0.0, 0.0, 1.0))
+    return translate, rotate, np.diag(key.scale if key.scale is not None else (1.0, 1.0, 1.0)).astype(np.float64)
+
+
+def track_values(track: Track, ts) -> list[Any]:
+    """The track's values at the times ``ts`` (frames): floats, tuples of floats, or transform steps."""
+    times = track.times()
+    ts = np.atleast_1d(np.asarray(ts, dtype=np.float64))
+    kind = track.keys[0].kind()
+    if kind == "number":
+        return [float(v[0]) for v in interpolate(track.interpolation, times, [[k.value] for k in track.keys], ts)]
+    if kind == "vector":
+        return [tuple(float(c) for c in v) for v in interpolate(track.interpolation, times, [k.value for k in track.keys], ts)]
+    parts = [_transform_parts(k.value) for k in track.keys]  # type: ignore[arg-type]
+    translate = interpolate(track.interpolation, times, [p[0] for p in parts], ts)
+    stretch = interpolate(track.interpolation, times, [p[2].ravel() for p in parts], ts)
+    rotation = slerp_keys(times, [p[1] for p in parts], ts, hold=track.interpolation == "step")
+    out = []
+    for t3, q, s9 in zip(translate, rotation, stretch, strict=True):
+        m = affine_matrix(t3, q, s9.reshape(3, 3))
+        out.append([{"matrix": tuple(tuple(float(c) for c in row) for row in m)}])
+    return out
+
+
+def track_value(track: Track, t: float) -> Any:
+    """The track's value at time ``t`` (frames)."""
+    return track_values(track, [t])[0]
+
+
+@functools.cache
+def _field_adapter(model: type[BaseModel], field: str) -> TypeAdapter:
+    info = model.model_fields[field]
+    annotation: Any = info.annotation
+    if info.metadata:
+        annotation = Annotated.__class_getitem__((annotation, *info.metadata))  # type: ignore[attr-defined]
+    return TypeAdapter(annotation)
+
+
+def _revalidated(obj: BaseModel, updates: dict[str, Any], limits: Limits) -> BaseModel:
+    """``obj`` with ``updates`` applied, checked by its model (an inline mesh: by the fields' types only)."""
+    cls = type(obj)
+    if getattr(obj, "type", None) == "mesh":
+        return obj.model_copy(update=updates)
+    data = {name: getattr(obj, name) for name in cls.model_fields}
+    data.update(updates)
+    return cls.model_validate(data, context={"limits": limits})
+
+
+def _with_objects(scene: Scene, objects: dict[tuple, BaseModel], limits: Limits) -> Scene:
+    """The scene with the objects in ``objects`` (by their owner path) in place; inline materials go into their shapes."""
+    objects = dict(objects)
+    for owner in [o for o in objects if len(o) == 3]:  # shapes[i].material
+        shape = objects.get(owner[:2]) or _walk(scene, owner[:2])
+        objects[owner[:2]] = shape.model_copy(update={"material": objects.pop(owner)})
+    shapes, lights, materials = list(scene.shapes), list(scene.lights), dict(scene.materials)
+    top: dict[str, Any] = {}
+    for owner, obj in objects.items():
+        if owner[0] == "camera":
+            top["camera"] = obj
+        elif owner[0] == "shapes":
+            shapes[owner[1]] = obj
+        elif owner[0] == "lights":
+            lights[owner[1]] = obj
+        else:
+            materials[owner[1]] = obj
+    top.update(shapes=shapes, lights=lights, materials=materials)
+    return scene.model_copy(update=top)
+
+
+def _frame_updates(scene: Scene, targets: list[Target], values: list[Any]) -> dict[tuple, dict[str, Any]]:
+    """The fields to set (by owner) to the tracks' ``values``, as the tracks give them."""
+    updates: dict[tuple, dict[str, Any]] = {}
+    for target, value in zip(targets, values, strict=True):
+        updates.setdefault(target.owner, {})[target.field] = value
+    return updates
+
+
+def _field_problems(scene: Scene, targets: list[Target], values: list[Any], t: float, limits: Limits, owner: tuple) -> list[str]:
+    """The messages of the tracks on ``owner`` whose value its field's type refuses, each naming its track."""
+    animation = scene.animation
+    assert animation is not None
+    obj = _walk(scene, owner)
+    errors = []
+    for i, (track, target, value) in enumerate(zip(animation.tracks, targets, values, strict=True)):
+        if target.owner != owner:
+            continue
+        try:
+            _field_adapter(type(obj), target.field).validate_python(value, context={"limits": limits})
+        except ValidationError as e:
+            for msg in format_validation_error(e, value):
+                sep = "" if msg.startswith("[") else ": "
+                errors.append(f"animation.tracks[{i}]: at frame {t:g}, {track.target}{sep}{msg}")
+    return errors
+
+
+def _checked_updates(
+    scene: Scene, targets: list[Target], values: list[Any], t: float, limits: Limits, skip: dict[tuple, dict[str, Any]] | None = None
+) -> tuple[dict[tuple, BaseModel], list[str]]:
+    """({owner: the object with its new fields}, []) or ({}, the messages naming the tracks whose values are refused).
+
+    Each owner is validated whole by its model (which checks its fields' types as
+    well); only when that fails are the fields checked one by one, to name the
+    track at fault. Owners whose fields equal those in ``skip`` (the previous
+    frame's, already checked) are not validated again.
+    """
+    updates = _frame_updates(scene, targets, values)
+    objects: dict[tuple, BaseModel] = {}
+    errors: list[str] = []
+    for owner, fields in updates.items():
+        if skip is not None and skip.get(owner) == fields:
+            continue
+        obj = _walk(scene, owner)
+        try:
+            if getattr(obj, "type", None) == "mesh":  # checked by the fields' types (see `_revalidated`)
+                fields = {f: _field_adapter(type(obj), f).validate_python(v, context={"limits": limits}) for f, v in fields.items()}
+            objects[owner] = _revalidated(obj, fields, limits)
+        except ValidationError as e:
+            problems = _field_problems(scene, targets, values, t, limits, owner)
+            if not problems:  # the object's own check (a camera's up along its view): name every track on it
+                names = ", ".join(f"animation.tracks[{i}]" for i, target in enumerate(targets) if target.owner == owner)
+                problems = [f"{names}: at frame {t:g}, {_owner_name(owner)}.{msg}" for msg in format_validation_error(e, fields)]
+            errors += problems
+    return ({}, errors) if errors else (objects, [])
+
+
+def targets_of(scene: Scene) -> tuple[list[Target], list[str]]:
+    """Every track's `Target`, and the messages of the tracks whose target is wrong or does not fit."""
+    animation = scene.animation
+    targets: list[Target] = []
+    errors: list[str] = []
+    first: dict[tuple, int] = {}
+    for i, track in enumerate(animation.tracks if animation is not None else ()):
+        try:
+            target = resolve(scene, track.target)
+        except ValueError as e:
+            errors.append(f"animation.tracks[{i}].target: {e}")
+            continue
+        problem = _kind_problem(target, track)
+        if problem:
+            errors.append(f"animation.tracks[{i}].keys[0].value: {track.target} {problem}")
+            continue
+        other = first.setdefault((target.owner, target.field), i)
+        if other != i:
+            errors.append(f"animation.tracks[{i}].target: {track.target} is animated by animation.tracks[{other}] already")
+            continue
+        targets.append(target)
+    return targets, errors
+
+
+def check_animation(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]:
+    """The problems of the scene's animation (empty when none): targets, the keys' fit, every frame's values."""
+    animation = scene.animation
+    if animation is None or not animation.tracks:
+        return []
+    targets, errors = targets_of(scene)
+    if errors:
+        return errors
+    frames = np.array(animation.frames(), dtype=np.float64)
+    values = [track_values(track, frames) for track in animation.tracks]
+    previous: dict[tuple, dict[str, Any]] | None = None
+    for j, t in enumerate(frames):
+        now = [v[j] for v in values]
+        _, problems = _checked_updates(scene, targets, now, float(t), limits, skip=previous)
+        if problems:
+            return problems  # the first frame that fails: one frame's messages say what to fix
+        previous = _frame_updates(scene, targets, now)
+    return []
+
+
+# -- the still at frame k ---------------------------------------------------------------------------------
+def _check_frame(animation: Animation, frame: int) -> None:
+    if isinstance(frame, bool) or not isinstance(frame, int):
+        raise SceneError([f"frame: must be an integer frame number (got {frame!r})"])
+    if not animation.start <= frame <= animation.end:
+        raise SceneError([f"frame: {frame} is outside the animation's frames {animation.start}-{animation.end}"])
+
+
+def scene_at(scene: Scene, frame: int, limits: Limits = DEFAULT_LIMITS) -> Scene:
+    """Frame ``frame`` of the scene as a still: every track evaluated, the frame's seed, a one-frame block.
+
+    Raises `SceneError` for a frame outside the range (any integer from start
+    to end is a frame, also one between the steps). Evaluating the result again
+    at the same frame gives it back unchanged.
+    """
+    animation = scene.animation
+    if animation is None:
+        return scene.model_copy()
+    _check_frame(animation, frame)
+    still = scene
+    if animation.tracks:
+        targets, errors = targets_of(scene)
+        if errors:
+            raise SceneError(errors)
+        t = float(frame)
+        objects, problems = _checked_updates(scene, targets, [track_value(track, t) for track in animation.tracks], t, limits)
+        if problems:
+            raise SceneError(problems)
+        still = _with_objects(scene, objects, limits)
+    integrator = still.integrator
+    if not animation.static_noise:
+        integrator = integrator.model_copy(update={"seed": frame_seed(integrator.seed, frame)})
+    reduced = Animation(start=frame, end=frame, step=1, fps=animation.fps, static_noise=True, tracks=[])
+    return still.model_copy(update={"integrator": integrator, "animation": reduced})
+
+
+def frame_document(data: Any, frame: int | None, limits: Limits = DEFAULT_LIMITS) -> Any:
+    """The scene document of frame ``frame`` (the document itself when ``frame`` is None), as JSON data.
+
+    For the CLI: ``render --frame K`` turns the user's document into frame K's
+    still and hands it to the path every still takes (file references stay as
+    written, relative to the scene's folder).
+    """
+    if frame is None:
+        return data
+    from .scene import validate_scene  # the scene module imports this one for its checks
+
+    return scene_at(validate_scene(data, limits), frame, limits).model_dump(mode="json")
