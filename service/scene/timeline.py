@@ -82,7 +82,7 @@ def _owner_name(owner: tuple) -> str:
     return out
 
 
-def _walk(scene: Scene, owner: tuple) -> Any:
+def _walk(scene: Scene, owner: tuple) -> BaseModel:
     obj: Any = scene
     for step in owner:
         if isinstance(step, int):
@@ -220,7 +220,9 @@ def _with_objects(scene: Scene, objects: dict[tuple, BaseModel], limits: Limits)
     for owner in [o for o in objects if len(o) == 3]:  # shapes[i].material
         shape = objects.get(owner[:2]) or _walk(scene, owner[:2])
         objects[owner[:2]] = shape.model_copy(update={"material": objects.pop(owner)})
-    shapes, lights, materials = list(scene.shapes), list(scene.lights), dict(scene.materials)
+    shapes: list[Any] = list(scene.shapes)
+    lights: list[Any] = list(scene.lights)
+    materials: dict[str, Any] = dict(scene.materials)
     top: dict[str, Any] = {}
     for owner, obj in objects.items():
         if owner[0] == "camera":

@@ -1,0 +1,272 @@
+"""Animation: frame k of an animated scene is a still render of the scene at time k (service/scene/timeline.py).
+
+The scene is the contract's `animation` block; `scene_at` evaluates it. Renders
+are real (PoCL kernels, in process and through the CLI), tiny (24x24, 4 spp).
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+
+import numpy as np
+import pytest
+from farm_fixtures import api_farm, exr_channels, render_in_process, tiny_scene  # noqa: F401
+from test_cli import clean_env, clfarm
+
+from service.scene import Limits, SceneError, validate_scene
+from service.scene.timeline import frame_document, frame_seed, scene_at, track_value
+
+FRAME = 3
+
+
+def animated() -> dict:
+    """tiny_scene with its camera, sphere, material, sky and field of view animated over frames 1-5."""
+    scene = tiny_scene(width=24, height=24, spp=4, seed=7)
+    scene["animation"] = {
+        "start": 1,
+        "end": 5,
+        "fps": 24,
+        "tracks": [
+            {"target": "camera.eye", "keys": [{"frame": 1, "value": [0, 1, 4]}, {"frame": 5, "value": [1, 1, 4]}]},
+            {"target": "camera.fov", "interpolation": "cubic", "keys": [{"frame": f, "value": v} for f, v in ((1, 40), (3, 35), (5, 45))]},
+            {
+                "target": "shapes[0].transform",
+                "keys": [{"frame": 1, "value": {"translate": [0, 0, 0]}}, {"frame": 5, "value": {"translate": [0.5, 0, 0]}}],
+            },
+            {
+                "target": "materials.red.reflectance",
+                "interpolation": "step",
+                "keys": [{"frame": 1, "value": [0.7, 0.3, 0.2]}, {"frame": 3, "value": [0.2, 0.3, 0.7]}],
+            },
+            {"target": "lights[0].radiance", "keys": [{"frame": 1, "value": [0.1, 0.1, 0.15]}, {"frame": 5, "value": [0.3, 0.3, 0.35]}]},
+        ],
+    }
+    return scene
+
+
+def written_at_frame_3() -> dict:
+    """The same scene at frame 3, written by hand: each track's value at 3, the frame's seed, no animation."""
+    scene = tiny_scene(width=24, height=24, spp=4, seed=frame_seed(7, 3))
+    scene["camera"]["eye"] = [0.5, 1, 4]
+    scene["camera"]["fov"] = 35
+    scene["shapes"][0]["transform"] = [{"translate": [0.25, 0, 0]}]
+    scene["materials"]["red"]["reflectance"] = [0.2, 0.3, 0.7]
+    scene["lights"][0]["radiance"] = [0.2, 0.2, 0.25]
+    return scene
+
+
+def test_scene_at_sets_every_track_and_reduces_the_block_to_the_frame():
+    still = scene_at(validate_scene(animated()), FRAME)
+    assert still.camera.eye == (0.5, 1.0, 4.0) and still.camera.fov == 35.0
+    assert still.shapes[0].world_center_radius()[0].tolist() == [0.25, 0.6, 0.0]
+    assert still.materials["red"].reflectance == (0.2, 0.3, 0.7)
+    assert still.lights[0].radiance == (0.2, 0.2, 0.25)
+    assert still.integrator.seed == frame_seed(7, FRAME) != 7
+    assert (still.animation.start, still.animation.end, still.animation.tracks, still.animation.static_noise) == (3, 3, [], True)
+    assert scene_at(still, FRAME) == still, "evaluating a frame's still again changes nothing"
+    # The frame's document is a valid scene of its own (what the CLI hands to the still path).
+    assert validate_scene(frame_document(animated(), FRAME)) == still
+
+
+def test_frame_k_rendered_in_process_is_bit_identical_to_the_hand_written_still():
+    frame = render_in_process(frame_document(animated(), FRAME))
+    still = render_in_process(written_at_frame_3())
+    assert float(still.rgba[..., :3].mean()) > 0.01, "a black reference proves nothing"
+    assert np.array_equal(frame.rgba, still.rgba) and np.array_equal(frame.depth, still.depth)
+    first = render_in_process(frame_document(animated(), 1))
+    assert not np.array_equal(first.rgba, still.rgba), "frame 1 differs from frame 3: the tracks moved something"
+
+
+def test_cli_render_frame_in_process_and_through_a_temporary_farm(tmp_path):
+    path = tmp_path / "shot.json"
+    path.write_text(json.dumps(animated()))
+    still = render_in_process(written_at_frame_3())
+    for how in (("--in-process",), ()):
+        out = tmp_path / f"frame{len(how)}.exr"
+        r = clfarm("render", path, "--frame", FRAME, "-o", out, *how, env=clean_env(), timeout=300)
+        assert r.returncode == 0, r.stderr
+        ch = exr_channels(out)
+        rgba = np.stack([ch["R"], ch["G"], ch["B"], ch["A"]], axis=-1)
+        np.testing.assert_allclose(rgba, still.rgba, rtol=1e-5, atol=1e-6)  # the farm: tiles up to float summation order
+        if how:
+            assert np.array_equal(rgba, still.rgba)
+    r = clfarm("render", path, "--frame", 9, "-o", tmp_path / "x.exr", "--in-process")
+    assert r.returncode == 2 and "frame: 9 is outside the animation's frames 1-5" in r.stderr, r.stderr
+
+
+def test_each_frame_has_its_own_seed_unless_static_noise():
+    scene = animated()
+    scene["animation"]["end"] = 24
+    seeds = [scene_at(validate_scene(scene), k).integrator.seed for k in range(1, 25)]
+    assert len(set(seeds)) == 24 and 7 not in seeds
+    # The documented hash: sha256("clfarm-frame-seed" ‖ seed u32 LE ‖ frame i64 LE), first 4 bytes LE.
+    digest = hashlib.sha256(b"clfarm-frame-seed" + (7).to_bytes(4, "little") + (5).to_bytes(8, "little", signed=True)).digest()
+    assert seeds[4] == int.from_bytes(digest[:4], "little")
+    scene["animation"]["static_noise"] = True
+    assert {scene_at(validate_scene(scene), k).integrator.seed for k in range(1, 25)} == {7}
+
+
+def test_frames_with_nothing_animated_differ_only_by_their_noise_unless_static_noise():
+    scene = tiny_scene(width=24, height=24, spp=4, seed=7)
+    scene["animation"] = {"start": 1, "end": 2}
+    one, two = (render_in_process(frame_document(scene, k)) for k in (1, 2))
+    assert not np.array_equal(one.rgba, two.rgba)
+    np.testing.assert_allclose(one.rgba.mean(axis=(0, 1)), two.rgba.mean(axis=(0, 1)), rtol=0.25)  # the same picture
+    scene["animation"]["static_noise"] = True
+    one, two = (render_in_process(frame_document(scene, k)) for k in (1, 2))
+    assert np.array_equal(one.rgba, two.rgba)
+    assert np.array_equal(one.rgba, render_in_process(tiny_scene(width=24, height=24, spp=4, seed=7)).rgba)
+
+
+def _with_track(track: dict, **animation) -> dict:
+    scene = animated()
+    scene["animation"]["tracks"].append(track)
+    scene["animation"].update(animation)
+    return scene
+
+
+def _keys(*values, frames=None):
+    return [{"frame": f, "value": v} for f, v in zip(frames or range(1, len(values) + 1), values, strict=True)]
+
+
+@pytest.mark.parametrize(
+    "track, message",
+    [
+        (
+            {"target": "shapes[7].transform", "keys": _keys({"translate": [0, 0, 0]})},
+            "animation.tracks[5].target: shapes[7] does not exist",
+        ),
+        ({"target": "lights[3].intensity", "keys": _keys([1, 1, 1])}, "animation.tracks[5].target: lights[3] does not exist"),
+        ({"target": "materials.blue.reflectance", "keys": _keys(0.5)}, "animation.tracks[5].target: materials.blue does not exist"),
+        ({"target": "camera.focus", "keys": _keys(1.0)}, "animation.tracks[5].target: camera.focus does not exist"),
+        ({"target": "shapes[0].material.ior", "keys": _keys(1.2)}, "is the named material 'red': animate materials.red.FIELD"),
+        ({"target": "shapes[1].type", "keys": _keys(1.0)}, "animation.tracks[5].target: shapes[1].type is not animatable"),
+        ({"target": "film.width", "keys": _keys(1.0)}, "animation.tracks[5].target: film.width: a target starts with camera."),
+        (
+            {"target": "camera.eye", "keys": _keys([1, 1, 4])},
+            "animation.tracks[5].target: camera.eye is animated by animation.tracks[0] already",
+        ),
+        (
+            {"target": "camera.up", "keys": _keys(1.0)},
+            "animation.tracks[5].keys[0].value: camera.up takes a list of 3 numbers, not a number",
+        ),
+        (
+            {"target": "camera.near", "keys": _keys([1, 2])},
+            "animation.tracks[5].keys[0].value: camera.near takes a number, not a list of 2",
+        ),
+        (
+            {"target": "shapes[0].center", "keys": _keys({"translate": [0, 1, 0]})},
+            "animation.tracks[5].keys[0].value: shapes[0].center takes a list of 3 numbers, not a transform",
+        ),
+        ({"target": "shapes[1].transform", "keys": _keys([0, 1, 0])}, "shapes[1].transform a transform takes transform keys"),
+        (
+            {"target": "camera.near", "keys": _keys(0.1, 0.2, frames=[4, 2])},
+            "animation.tracks[5].keys[1].frame: 2 is not after keys[0].frame 4",
+        ),
+        (
+            {"target": "camera.up", "keys": [{"frame": 1, "value": [0, 1, 0]}, {"frame": 2, "value": [0, 1]}]},
+            "animation.tracks[5].keys[1].value: has 2 components",
+        ),
+        (
+            {"target": "shapes[2].emission", "interpolation": "cubic", "keys": _keys([6] * 3, [0] * 3, [6] * 3, frames=[1, 2, 5])},
+            "animation.tracks[5]: at frame 3, shapes[2].emission[0]: must be >= 0",  # the spline undershoots its keys
+        ),
+        (
+            {"target": "camera.target", "keys": _keys([0, 1, 4], frames=[5])},
+            "animation.tracks[0], animation.tracks[1], animation.tracks[5]: at frame 1, camera.target: must differ from eye",
+        ),
+    ],
+)
+def test_a_wrong_track_is_refused_naming_the_track(track, message):
+    with pytest.raises(SceneError) as e:
+        validate_scene(_with_track(track))
+    assert any(message in m for m in e.value.messages), e.value.messages
+
+
+def test_a_frame_whose_object_fails_its_own_check_names_the_track():
+    scene = animated()
+    scene["animation"]["tracks"][2]["keys"][1]["value"]["scale"] = [1, 2, 1]  # the sphere's transform, non-uniform
+    with pytest.raises(SceneError) as e:
+        validate_scene(scene)
+    assert e.value.messages == [
+        "animation.tracks[2]: at frame 2, shapes[0].transform: a sphere accepts only uniform scale (use a mesh for an ellipsoid)"
+    ]
+
+
+def test_frame_range_limits_shutter_and_frames_outside_the_range():
+    with pytest.raises(SceneError, match="animation.end: 0 is before start 1"):
+        validate_scene(_with_track({"target": "camera.near", "keys": _keys(0.1)}, end=0))
+    with pytest.raises(SceneError, match="animation.end: 11 frames exceed the limit max_frames=10"):
+        validate_scene(_with_track({"target": "camera.near", "keys": _keys(0.1)}, end=11), Limits(max_frames=10))
+    validate_scene(_with_track({"target": "camera.near", "keys": _keys(0.1)}, end=19, step=2), Limits(max_frames=10))
+    with pytest.raises(SceneError, match="animation.tracks: 11 keys exceed the limit max_animation_keys=10"):
+        validate_scene(animated(), Limits(max_animation_keys=10))
+    scene = validate_scene(animated())
+    for bad in (0, 6):
+        with pytest.raises(SceneError, match=f"frame: {bad} is outside the animation's frames 1-5"):
+            scene_at(scene, bad)
+    shutter = animated()
+    shutter["camera"]["shutter"] = {"open": -0.25, "close": 0.25}
+    with pytest.raises(SceneError, match="camera.shutter: motion blur is not implemented yet"):
+        validate_scene(shutter)
+    shutter["camera"]["shutter"] = {"open": 0.0, "close": 0.0}
+    validate_scene(shutter)
+    # A scene without an animation block is the same at every frame.
+    plain = validate_scene(tiny_scene())
+    assert scene_at(plain, 40) == plain
+
+
+def test_transform_tracks_slerp_rotations_and_decompose_matrices():
+    from scipy.spatial.transform import Rotation
+
+    from service.scene.animation import Track
+
+    half = np.sin(np.radians(45)), np.cos(np.radians(45))
+    trs = Track.model_validate(
+        {
+            "target": "shapes[0].transform",
+            "keys": [
+                {"frame": 0, "value": {"scale": 2}},
+                {"frame": 2, "value": {"rotate": [0, half[0], 0, half[1]], "translate": [2, 0, 0]}},
+            ],
+        }
+    )
+    m = np.asarray(track_value(trs, 1.0)[0]["matrix"])
+    r = m[:3, :3] / 1.5  # scale halfway from 2 to 1, rotation halfway from 0° to 90° about y
+    np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(Rotation.from_matrix(r).as_rotvec(), [0, np.radians(45), 0], atol=1e-12)
+    np.testing.assert_allclose(m[:3, 3], [1, 0, 0], atol=1e-12)
+    rot90 = np.eye(4)
+    rot90[:3, :3] = Rotation.from_euler("z", 90, degrees=True).as_matrix()
+    mat = Track.model_validate(
+        {"target": "x", "keys": [{"frame": 0, "value": {"matrix": np.eye(4).tolist()}}, {"frame": 1, "value": {"matrix": rot90.tolist()}}]}
+    )
+    mid = np.asarray(track_value(mat, 0.5)[0]["matrix"])
+    # The entries' average would shrink the object to cos 45°; the polar decomposition keeps it rigid.
+    np.testing.assert_allclose(Rotation.from_matrix(mid[:3, :3]).as_euler("xyz", degrees=True), [0, 0, 45], atol=1e-9)
+    np.testing.assert_allclose(np.linalg.det(mid[:3, :3]), 1.0, atol=1e-12)
+    step = Track.model_validate({**mat.model_dump(), "interpolation": "step"})
+    assert np.array_equal(np.asarray(track_value(step, 0.99)[0]["matrix"]), np.eye(4))
+
+
+def test_an_animated_scene_with_a_bad_track_is_a_422_over_http(api_farm):  # noqa: F811
+    import httpx
+
+    scene = _with_track({"target": "shapes[7].transform", "keys": _keys({"translate": [0, 0, 0]})})
+    with httpx.Client(base_url=api_farm.url, timeout=30) as http:
+        r = http.post("/v1/jobs", json=scene)
+        assert r.status_code == 422, r.text
+        assert "animation.tracks[5].target: shapes[7] does not exist (the scene has 3 shapes)" in r.json()["errors"]
+
+
+def test_the_flythrough_example_is_valid_and_moves_the_camera():
+    from farm_fixtures import REPO
+
+    data = json.loads((REPO / "examples" / "animation" / "flythrough.json").read_text())
+    scene = validate_scene(copy.deepcopy(data))
+    frames = list(scene.animation.frames())
+    assert len(frames) >= 24
+    eyes = {scene_at(scene, k).camera.eye for k in frames}
+    assert len(eyes) == len(frames)
