@@ -554,7 +554,7 @@ def render(
     """Render a scene to an EXR: through the configured farm, or a temporary local one."""
     from .client import apply_overrides, check_named_files, load_scene_file
     from .scene import validate_scene
-    from .scene.timeline import frame_document
+    from .scene.frame_document import frame_document
 
     settings = _settings(ctx)
     data = apply_overrides(load_scene_file(scene), spp)

@@ -16,7 +16,8 @@ from farm_fixtures import api_farm, exr_channels, render_in_process, tiny_scene 
 from test_cli import clean_env, clfarm
 
 from service.scene import Limits, SceneError, validate_scene
-from service.scene.timeline import frame_document, frame_seed, scene_at, track_value
+from service.scene.frame_document import frame_document
+from service.scene.timeline import frame_seed, scene_at, track_value
 
 FRAME = 3
 

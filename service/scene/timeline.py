@@ -371,17 +371,3 @@ def scene_at(scene: Scene, frame: int, limits: Limits = DEFAULT_LIMITS) -> Scene
         integrator = integrator.model_copy(update={"seed": frame_seed(integrator.seed, frame)})
     reduced = Animation(start=frame, end=frame, step=1, fps=animation.fps, static_noise=True, tracks=[])
     return still.model_copy(update={"integrator": integrator, "animation": reduced})
-
-
-def frame_document(data: Any, frame: int | None, limits: Limits = DEFAULT_LIMITS) -> Any:
-    """The scene document of frame ``frame`` (the document itself when ``frame`` is None), as JSON data.
-
-    For the CLI: ``render --frame K`` turns the user's document into frame K's
-    still and hands it to the path every still takes (file references stay as
-    written, relative to the scene's folder).
-    """
-    if frame is None:
-        return data
-    from .scene import validate_scene  # the scene module imports this one for its checks
-
-    return scene_at(validate_scene(data, limits), frame, limits).model_dump(mode="json")
