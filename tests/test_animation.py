@@ -208,6 +208,9 @@ def test_frame_range_limits_shutter_and_frames_outside_the_range():
     for bad in (0, 6):
         with pytest.raises(SceneError, match=f"frame: {bad} is outside the animation's frames 1-5"):
             scene_at(scene, bad)
+    with pytest.raises(SceneError, match="frame: must be an integer frame number"):
+        scene_at(scene, 2.5)
+    assert scene_at(scene, np.int64(2)) == scene_at(scene, 2)
     shutter = animated()
     shutter["camera"]["shutter"] = {"open": -0.25, "close": 0.25}
     with pytest.raises(SceneError, match="camera.shutter: motion blur is not implemented yet"):
@@ -271,3 +274,31 @@ def test_the_flythrough_example_is_valid_and_moves_the_camera():
     assert len(frames) >= 24
     eyes = {scene_at(scene, k).camera.eye for k in frames}
     assert len(eyes) == len(frames)
+
+
+def test_an_inline_meshs_transform_and_emission_are_animated_and_checked_by_their_types():
+    scene = tiny_scene()
+    scene["shapes"].append({"type": "mesh", "vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0]], "indices": [[0, 1, 2]]})
+    scene["animation"] = {
+        "start": 1,
+        "end": 4,
+        "tracks": [
+            {"target": "shapes[3].transform", "keys": _keys({"translate": [0, 0, 0]}, {"translate": [3, 0, 0]}, frames=[1, 4])},
+            {"target": "shapes[3].emission", "keys": _keys([0, 0, 0], [3, 3, 3], frames=[1, 4])},
+        ],
+    }
+    still = scene_at(validate_scene(scene), 2)
+    assert np.array_equal(still.shapes[3].matrix()[:3, 3], [1, 0, 0]) and still.shapes[3].emission == (1.0, 1.0, 1.0)
+    scene["animation"]["tracks"][0]["keys"][1]["value"]["translate"] = [3e6, 0, 0]
+    with pytest.raises(SceneError, match=r"tracks\[0\].keys\[1\].value.translate\[0\]: 3e\+06 is beyond the limit max_coordinate"):
+        validate_scene(scene)
+    # Every key within the bound, but the spline overshoots it between them: refused at the frame it does.
+    scene["animation"]["tracks"][0] = {
+        "target": "shapes[3].transform",
+        "interpolation": "cubic",
+        "keys": _keys({"translate": [0, 0, 0]}, {"translate": [1e6, 0, 0]}, {"translate": [1e6, 0, 0]}, frames=[1, 2, 5]),
+    }
+    scene["animation"]["end"] = 5
+    overshoot = r"animation.tracks\[0\]: at frame 3, shapes\[3\].transform: the steps compose to a matrix entry of 1.41667e\+06"
+    with pytest.raises(SceneError, match=overshoot):
+        validate_scene(scene)

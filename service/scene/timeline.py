@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import numbers
 import re
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Annotated, Any
@@ -338,11 +339,13 @@ def check_animation(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]:
 
 
 # -- the still at frame k ---------------------------------------------------------------------------------
-def _check_frame(animation: Animation, frame: int) -> None:
-    if isinstance(frame, bool) or not isinstance(frame, int):
+def _check_frame(animation: Animation, frame: int) -> int:
+    if isinstance(frame, bool) or not isinstance(frame, numbers.Integral):
         raise SceneError([f"frame: must be an integer frame number (got {frame!r})"])
+    frame = int(frame)
     if not animation.start <= frame <= animation.end:
         raise SceneError([f"frame: {frame} is outside the animation's frames {animation.start}-{animation.end}"])
+    return frame
 
 
 def scene_at(scene: Scene, frame: int, limits: Limits = DEFAULT_LIMITS) -> Scene:
@@ -355,7 +358,7 @@ def scene_at(scene: Scene, frame: int, limits: Limits = DEFAULT_LIMITS) -> Scene
     animation = scene.animation
     if animation is None:
         return scene.model_copy()
-    _check_frame(animation, frame)
+    frame = _check_frame(animation, frame)
     still = scene
     if animation.tracks:
         targets, errors = targets_of(scene)
