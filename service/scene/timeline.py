@@ -127,7 +127,7 @@ def resolve(scene: Scene, path: str) -> Target:
     where = _owner_name(owner)
     if field not in type(obj).model_fields:
         kind = getattr(obj, "type", None)
-        what = f"a {kind} {type(obj).__name__.lower()}" if isinstance(kind, str) else f"the {type(obj).__name__.lower()}"
+        what = f"a {kind}" if isinstance(kind, str) else f"the {type(obj).__name__.lower()}"
         raise ValueError(f"{where}.{field} does not exist ({what} has no field '{field}')")
     value = getattr(obj, field)
     if field == "transform" and owner[0] == "shapes" and len(owner) == 2:
