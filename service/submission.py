@@ -30,6 +30,7 @@ from .asset_checks import AssetChecks
 from .jobs import JobStage, JobState, SubmitResult
 from .protocol.queue import Queue, Stage
 from .scene import Scene, SceneError, tile_grid, validate_scene
+from .scene.timeline import scene_at
 from .settings import Settings
 from .storage import Storage
 
@@ -113,7 +114,28 @@ class Submission:
         errors = self.assets.problems(scene, may_use)
         if errors:
             raise Refused(422, "the scene is invalid", errors)
-        return scene
+        return self._one_frame(scene)
+
+    def _one_frame(self, scene: Scene) -> Scene:
+        """A job renders one frame: an animation's only frame becomes its still (tracks applied),
+        and a sequence is refused until the farm renders frames (docs/animation.md)."""
+        anim = scene.animation
+        if anim is None or anim.is_still():
+            return scene
+        if anim.frame_count() > 1:
+            raise Refused(
+                422,
+                "the scene is invalid",
+                [
+                    f"animation: a farm job renders one frame; this scene has {anim.frame_count()} "
+                    f"(frames {anim.start}-{anim.end}); render one with `clfarm render SCENE --frame K`, "
+                    "or set start = end"
+                ],
+            )
+        try:
+            return scene_at(scene, anim.start, self.settings.limits)
+        except SceneError as e:
+            raise Refused(422, "the scene is invalid", e.messages) from None
 
     def _check_queued_limit(self, owner: str) -> None:
         limit = self.settings.max_queued_jobs_per_client

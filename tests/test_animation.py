@@ -266,6 +266,23 @@ def test_an_animated_scene_with_a_bad_track_is_a_422_over_http(api_farm):  # noq
         assert "animation.tracks[5].target: shapes[7] does not exist (the scene has 3 shapes)" in r.json()["errors"]
 
 
+def test_the_farm_renders_an_animations_one_frame_and_refuses_a_sequence(api_farm):  # noqa: F811
+    """Until the farm renders frames, a job is one frame: the tracks of a one-frame animation are
+    applied (the stored scene is frame 3's still), and a sequence is a 422 naming `animation`."""
+    import httpx
+
+    one = animated()
+    one["animation"].update(start=FRAME, end=FRAME)
+    with httpx.Client(base_url=api_farm.url, timeout=30) as http:
+        r = http.post("/v1/jobs", json=one)
+        assert r.status_code == 201, r.text
+        stored = http.get(f"/v1/jobs/{r.json()['id']}/scene").json()
+        assert stored["camera"]["eye"] == [0.5, 1.0, 4.0] and stored["integrator"]["seed"] == frame_seed(7, FRAME)
+        r = http.post("/v1/jobs", json=animated())
+        assert r.status_code == 422, r.text
+        assert any(m.startswith("animation: a farm job renders one frame; this scene has 5") for m in r.json()["errors"])
+
+
 def test_the_flythrough_example_is_valid_and_moves_the_camera():
     from farm_fixtures import REPO
 
