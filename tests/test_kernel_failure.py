@@ -12,6 +12,8 @@ renders an ordinary job, whose image is right.
 
 from __future__ import annotations
 
+import time
+
 import pytest
 from farm_fixtures import assert_same_image, farm_factory, render_in_process, tiny_scene  # noqa: F401
 
@@ -42,8 +44,14 @@ def test_a_tile_the_device_cannot_allocate_fails_with_the_error_and_the_worker_c
     assert any("INVALID_BUFFER_SIZE" in line for line in job["log"]), job["log"][-5:]
 
     assert worker.poll() is None, "the worker process died:\n" + farm.log_tail("worker0")
-    me = [w for w in farm.client.workers() if w["id"] == "small-device"]
-    assert me and me[0]["alive"] and me[0]["tiles_failed"] >= 1 and me[0]["job"] is None
+    # The worker's record catches up at its next heartbeat (every lease/4 at most; later on a loaded machine).
+    deadline = time.monotonic() + 30
+    while True:
+        me = [w for w in farm.client.workers() if w["id"] == "small-device"]
+        if (me and me[0]["job"] is None) or time.monotonic() > deadline:
+            break
+        time.sleep(0.1)
+    assert me and me[0]["alive"] and me[0]["tiles_failed"] >= 1 and me[0]["job"] is None, me
 
     scene = tiny_scene(spp=4, name="after the failure")
     ok = farm.client.submit(scene)["id"]
