@@ -25,6 +25,7 @@ from service.scene.transforms import transform_normals, transform_points
 
 from .assets import AssetSource
 from .geometry import find_parallelograms
+from .tessellation import needs_tessellation, tessellate_shape
 from .texture_atlas import TextureAtlas
 
 LIGHT_TRIANGLE, LIGHT_SPHERE, LIGHT_POINT, LIGHT_ENVIRONMENT = 0, 1, 2, 3
@@ -231,8 +232,11 @@ def luminance(rgb) -> float:
     return 0.2126 * rgb[0] + 0.7152 * rgb[1] + 0.0722 * rgb[2]
 
 
-def _shape_triangles(shape, assets: AssetSource) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+def _shape_triangles(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
     """(n, 3, 3) object-space triangles, optional (n, 3, 3) vertex normals, (n, 3, 2) vertex (u, v)."""
+    if needs_tessellation(shape):  # smooth shapes, terrains, quads and subdivision: worker/tessellation
+        v, f, n, uv = tessellate_shape(shape, scene)
+        return v[f], n[f], uv[f]
     if isinstance(shape, Mesh):
         if shape.vertices is not None:
             v = np.asarray(shape.vertices, np.float64)
@@ -306,7 +310,7 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
             spheres.append((*c, r))
             sphere_info.append((mat, -1, emission, flags | (PRIM_FLAG_FLIPPED if shape.flip_normals else 0)))
             continue
-        tris, nrms, uvs = _shape_triangles(shape, assets)
+        tris, nrms, uvs = _shape_triangles(shape, assets, scene)
         m = shape.matrix()
         world = transform_points(m, tris.reshape(-1, 3)).reshape(-1, 3, 3)
         normals = None

@@ -6,7 +6,10 @@ window is the crop (or the whole film); the display window is the film.
 Metadata: ``clfarm:version``, ``clfarm:integrator``, ``clfarm:spp``,
 ``clfarm:filter``, ``clfarm:render_seconds``, ``clfarm:scene_sha256``, the
 standard ``worldToCamera`` and ``worldToNDC`` matrices, and
-``clfarm:camera_to_world``.
+``clfarm:camera_to_world``. The colour space: the standard ``chromaticities``
+attribute (red, green, blue and white xy: linear sRGB / Rec. 709 primaries, D65
+white, the film's RGB that `service.scene.spectra` converts spectra to) and
+``clfarm:colorspace``.
 """
 
 from __future__ import annotations
@@ -18,7 +21,11 @@ from pathlib import Path
 import numpy as np
 
 from ..imagefiles import write_image
+from ..scene.spectra import D65_WHITE, SRGB_PRIMARIES
 from .assemble import Image
+
+COLORSPACE = "linear sRGB (Rec. 709 primaries, D65 white)"
+CHROMATICITIES = tuple(float(c) for xy in (*SRGB_PRIMARIES, D65_WHITE) for c in xy)  # rx ry gx gy bx by wx wy
 
 COLOR_CHANNELS = ("R", "G", "B", "A")
 AOV_CHANNELS = ("Z", "N.X", "N.Y", "N.Z", "albedo.R", "albedo.G", "albedo.B")
@@ -41,6 +48,8 @@ def frame_metadata(scene, render_seconds: float, version: str) -> dict:
         "worldToCamera": view,
         "worldToNDC": proj @ view,
         "clfarm:camera_to_world": np.linalg.inv(view),
+        "chromaticities": CHROMATICITIES,
+        "clfarm:colorspace": COLORSPACE,
     }
 
 
@@ -64,6 +73,8 @@ def write_exr(path: str | os.PathLike, image: Image, metadata: dict, half: bool 
     for key, value in metadata.items():
         if isinstance(value, np.ndarray) and value.shape == (4, 4):
             spec.attribute(key, oiio.TypeDesc("matrix"), tuple(float(v) for v in value.T.ravel()))
+        elif key == "chromaticities":
+            spec.attribute(key, oiio.TypeDesc("float[8]"), tuple(float(v) for v in value))
         elif isinstance(value, bool):
             spec.attribute(key, int(value))
         else:

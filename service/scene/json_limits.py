@@ -6,7 +6,11 @@ many. So what the limits bound is counted first, in cheap passes: the nesting
 depth (``max_json_depth``; a scene 1,000 levels deep would otherwise reach
 Python's recursion limit) on the JSON text, then, on the plain document that
 ``json.loads`` returned, the shapes, spheres, lights, inline triangles and vertices,
-and the voxels a raw volume's ``dims`` state. A document over a limit is
+and the voxels a raw volume's ``dims`` state. Triangles include what a shape will
+become: a mesh's faces × 4 per ``subdivide`` level (`Mesh.triangle_count`), and
+the cut of a smooth shape or terrain, counted by its own model's
+``triangle_count`` (that one shape's model is built: its control points are
+few beside the triangles they make, and the count needs them). A document over a limit is
 refused with the same messages the models would give, and no model is built.
 
 The pass is tolerant: a part of the wrong type is skipped here and reported by
@@ -23,6 +27,8 @@ from typing import Any
 import numpy as np
 
 from .limits import Limits
+
+_TESSELLATED = frozenset({"bezier_patches", "bspline_surface", "curve", "terrain"})
 
 _TRIANGLES_OF = {"rectangle": 2, "quad": 2, "box": 12}
 
@@ -57,6 +63,37 @@ def json_depth_problem(text: str, max_depth: int) -> str | None:
     return depth_message(max_depth) if json_depth(text) > max_depth else None
 
 
+def _mesh_triangles(indices: Any, quads: Any, subdivide: Any) -> int:
+    """`Mesh.triangle_count` on the raw document (parts of the wrong type count 0: the models report them)."""
+    t = len(indices) if isinstance(indices, list) else 0
+    q = len(quads) if isinstance(quads, list) else 0
+    if type(subdivide) is int and 1 <= subdivide <= 64:
+        return 2 * (3 * t + 4 * q) * 4 ** (subdivide - 1)
+    return t + 2 * q
+
+
+def _tessellated_triangles(shape: dict, data: dict, limits: Limits) -> int:
+    """The triangles a smooth shape or terrain becomes, from its model; 0 where it does not validate (reported later)."""
+    from pydantic import TypeAdapter, ValidationError
+
+    from .camera import Camera
+    from .shapes import Shape, View
+
+    try:
+        model = TypeAdapter(Shape).validate_python(shape, context={"limits": limits})
+    except (ValidationError, ValueError, TypeError):
+        return 0
+    view = None
+    camera, film = data.get("camera"), data.get("film")
+    if isinstance(camera, dict) and isinstance(film, dict) and type(film.get("height")) is int and film["height"] >= 1:
+        try:
+            cam = Camera.model_validate(camera, context={"limits": limits})
+            view = View(cam.eye, cam.fov, film["height"])
+        except (ValidationError, ValueError, TypeError):
+            view = None
+    return model.triangle_count(view)  # type: ignore[union-attr]
+
+
 def count_problems(data: Any, limits: Limits) -> list[str]:
     """The limits the document exceeds, counted on the JSON (empty when none, or when it is not an object)."""
     if not isinstance(data, dict):
@@ -79,8 +116,17 @@ def count_problems(data: Any, limits: Limits) -> list[str]:
                     errors.append(
                         f"shapes[{i}].vertices: {len(vertices)} exceeds the limit max_inline_vertices={limits.max_inline_vertices}"
                     )
-                if isinstance(indices, list):
-                    triangles += len(indices)
+                n = _mesh_triangles(indices, shape.get("quads"), shape.get("subdivide"))
+                if shape.get("subdivide") and n > limits.max_triangles:
+                    levels, limit = shape["subdivide"], limits.max_triangles
+                    errors.append(f"shapes[{i}].subdivide: {levels} levels make {n} triangles, beyond the limit max_triangles={limit}")
+                triangles += n
+            elif kind in _TESSELLATED:
+                n = _tessellated_triangles(shape, data, limits)
+                if n > limits.max_triangles:
+                    field = "points" if kind == "terrain" else "tolerance"
+                    errors.append(f"shapes[{i}].{field}: makes {n} triangles, beyond the limit max_triangles={limits.max_triangles}")
+                triangles += n
             else:
                 triangles += _TRIANGLES_OF.get(kind, 0) if isinstance(kind, str) else 0
         if spheres > limits.max_spheres:

@@ -12,18 +12,18 @@ from typing import Annotated, Literal
 
 from pydantic import Field
 
-from .types import RGB, ContractModel, Vec3
+from .types import ContractModel, Emission, Vec3
 
 
 class PointLight(ContractModel):
     type: Literal["point"] = Field(default="point", description="`point`: an isotropic point source")
     position: Vec3 = Field(description="position in world space (world units)")
-    intensity: RGB = Field(description="radiant intensity in W·sr⁻¹, linear RGB: irradiance I·cos θ / d² at distance d")
+    intensity: Emission = Field(description="radiant intensity in W·sr⁻¹, linear RGB: irradiance I·cos θ / d² at distance d")
 
 
 class EnvironmentLight(ContractModel):
     type: Literal["environment"] = Field(default="environment", description="`environment`: light from every direction")
-    radiance: RGB = Field(
+    radiance: Emission = Field(
         description="constant radiance in W·sr⁻¹·m⁻², linear RGB, arriving from every direction (seen by every ray that leaves the scene)"
     )
 

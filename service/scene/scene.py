@@ -23,7 +23,7 @@ from .json_limits import count_problems, depth_message, json_depth_problem
 from .lights import EnvironmentLight, Light, PointLight
 from .limits import DEFAULT_LIMITS, Limits, limits_of
 from .materials import Diffuse, Material
-from .shapes import Mesh, Shape, Sphere
+from .shapes import TESSELLATED, Mesh, Shape, Sphere, View
 from .textures import ImageTexture, Texture
 from .types import ContractModel
 from .volume import Volume
@@ -65,6 +65,14 @@ class Scene(ContractModel):
         n_spheres = sum(isinstance(s, Sphere) for s in self.shapes)
         if n_spheres > limits.max_spheres:
             errors.append((("shapes",), f"{n_spheres} spheres exceed the limit max_spheres={limits.max_spheres}"))
+        for i, shape in enumerate(self.shapes):
+            if isinstance(shape, TESSELLATED):  # before any geometry: the count from the inputs
+                n = shape.triangle_count(self.view())
+                if n > limits.max_triangles:
+                    field = "points" if shape.type == "terrain" else "tolerance"
+                    errors.append(
+                        ((f"shapes[{i}].{field}",), f"makes {n} triangles, beyond the limit max_triangles={limits.max_triangles}")
+                    )
         n_tris = self.inline_triangle_count()
         if n_tris > limits.max_triangles:
             errors.append((("shapes",), f"{n_tris} triangles exceed the limit max_triangles={limits.max_triangles}"))
@@ -90,11 +98,20 @@ class Scene(ContractModel):
             return self.materials.get(m, Diffuse())
         return m
 
+    def view(self) -> View:
+        """The camera and film facts a pixel tolerance needs."""
+        return View(self.camera.eye, self.camera.fov, self.film.height)
+
     def inline_triangle_count(self) -> int:
+        """Triangles known from the scene alone: inline meshes (after subdivision), the fixed shapes and what
+        the smooth shapes and terrains will be cut into (mesh files and assets are counted once read)."""
         n = 0
+        view = self.view()
         for s in self.shapes:
             if isinstance(s, Mesh):
                 n += s.triangle_count() or 0
+            elif isinstance(s, TESSELLATED):
+                n += s.triangle_count(view)
             elif s.type in ("rectangle", "quad"):
                 n += 2
             elif s.type == "box":

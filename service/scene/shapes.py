@@ -16,19 +16,37 @@ around.
 * ``quad``       four explicit corners p0 p1 p2 p3 (counter-clockwise about the normal).
 * ``box``        the axis-aligned box [min, max] (default [−1, 1]³), outward normals, then
                  ``transform``.
+
+Smooth shapes, cut into triangles by the worker (`worker.tessellation`; docs/surfaces.md):
+
+* ``bezier_patches``   bicubic Bézier patches of 16 control points each, inline or as the
+                       classic teapot format (a vertex list and 16 indices per patch).
+* ``bspline_surface``  a B-spline surface on open uniform knots: a control grid and degrees.
+* ``curve``            a Bézier chain or a B-spline swept into a ``tube`` or a ``ribbon``.
+* ``terrain``          a heightfield over scattered (x, y, h) points, triangulated by Delaunay.
+
+A mesh takes ``quads`` beside ``indices``, and ``subdivide: N`` (Catmull-Clark, N levels,
+optional sharp ``creases``). The first three take ``tolerance``, the largest distance (world
+units) between the surface and its triangles, and optionally ``pixel_tolerance``, a
+tolerance in pixels of the film at the shape's nearest distance from the camera (the finer
+of the two is kept); the segment counts follow in closed form
+(`tessellation_bounds`), capped by ``max_segments``. The triangles every shape will
+become are counted from these inputs before any is made, against ``max_triangles``.
 """
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+import math
+from typing import Annotated, Literal, NamedTuple
 
 import numpy as np
 from pydantic import Discriminator, Field, Tag, ValidationInfo, model_validator
 
+from . import tessellation_bounds as tb
 from .limits import limits_of
 from .materials import Material
-from .transforms import Transform, compose
-from .types import RGB, ContractModel, Sha256, Vec3, external_format
+from .transforms import Transform, compose, transform_points
+from .types import ContractModel, Emission, Sha256, Vec3, external_format
 
 
 class ShapeBase(ContractModel):
@@ -36,7 +54,7 @@ class ShapeBase(ContractModel):
         Annotated[str, Tag("name")] | Annotated[Material, Tag("inline")],
         Discriminator(lambda v: "name" if isinstance(v, str) else "inline"),
     ] = Field(default="default", description="material name or inline material")
-    emission: RGB | None = Field(
+    emission: Emission | None = Field(
         default=None,
         description="emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side; "
         "makes the shape an area light",
@@ -64,6 +82,21 @@ class Mesh(ShapeBase):
     file: str | None = Field(default=None, max_length=4096, description="OBJ or PLY path, relative to the scene file")
     asset: Sha256 | None = Field(default=None, description="sha256 of an uploaded OBJ or PLY asset")
     format: Literal["obj", "ply"] | None = Field(default=None, description="file format of `file` or `asset`")
+    quads: list[tuple[int, int, int, int]] | None = Field(
+        default=None,
+        description="inline quadrilaterals beside (or instead of) `indices`: 0-based indices into `vertices`, counter-clockwise; "
+        "each becomes two triangles, or four quads per `subdivide` level",
+    )
+    subdivide: int = Field(
+        default=0,
+        ge=0,
+        le=64,
+        description="Catmull-Clark levels (inline meshes): each face of k corners becomes k quads, then each quad 4; "
+        "the triangle count is checked before any is made",
+    )
+    creases: list[tuple[int, int]] | None = Field(
+        default=None, description="edges (pairs of vertex indices) kept sharp by `subdivide`, like the boundary"
+    )
 
     @model_validator(mode="after")
     def _check(self, info: ValidationInfo) -> Mesh:
@@ -71,19 +104,26 @@ class Mesh(ShapeBase):
         if sum(sources) != 1:
             raise ValueError("give exactly one of vertices+indices, file or asset")
         self.format = external_format(self.file, self.asset, self.format, ("obj", "ply"))  # type: ignore[assignment]
+        if self.vertices is None and (self.subdivide or self.quads is not None or self.creases is not None):
+            raise ValueError("subdivide: quads, creases and subdivide go with inline vertices only")
         if self.vertices is not None:
             limits = limits_of(info)
-            if self.indices is None or len(self.indices) == 0:
-                raise ValueError("indices: a mesh needs at least one triangle")
+            if not self.indices and not self.quads:
+                raise ValueError("indices: a mesh needs at least one triangle (or quad)")
             if len(self.vertices) < 3:
                 raise ValueError("vertices: a mesh needs at least 3 vertices")
             if len(self.vertices) > limits.max_inline_vertices:
                 raise ValueError(f"vertices: {len(self.vertices)} exceeds the limit max_inline_vertices={limits.max_inline_vertices}")
-            idx = np.asarray(self.indices, dtype=np.int64)
-            bad = np.nonzero((idx < 0) | (idx >= len(self.vertices)))
-            if bad[0].size:
-                t, c = int(bad[0][0]), int(bad[1][0])
-                raise ValueError(f"indices[{t}][{c}]: {int(idx[t, c])} is out of range (the mesh has {len(self.vertices)} vertices)")
+            for name, faces in (("indices", self.indices), ("quads", self.quads), ("creases", self.creases)):
+                if not faces:
+                    continue
+                idx = np.asarray(faces, dtype=np.int64)
+                bad = np.nonzero((idx < 0) | (idx >= len(self.vertices)))
+                if bad[0].size:
+                    t, c = int(bad[0][0]), int(bad[1][0])
+                    raise ValueError(f"{name}[{t}][{c}]: {int(idx[t, c])} is out of range (the mesh has {len(self.vertices)} vertices)")
+            if self.subdivide:
+                self._check_subdivision(limits.max_triangles)
             if self.normals is not None and len(self.normals) != len(self.vertices):
                 raise ValueError("normals: must have one entry per vertex")
             if self.uvs is not None:
@@ -95,8 +135,37 @@ class Mesh(ShapeBase):
             raise ValueError("indices, normals and uvs go with inline vertices only")
         return self
 
+    def _check_subdivision(self, max_triangles: int) -> None:
+        """Before any geometry: the count, then a manifold (each edge in at most two faces, consistently wound)."""
+        n = self.triangle_count() or 0
+        if n > max_triangles:
+            raise ValueError(f"subdivide: {self.subdivide} levels make {n} triangles, beyond the limit max_triangles={max_triangles}")
+        if self.normals is not None:
+            raise ValueError("normals: a subdivided mesh takes its normals from the subdivided surface; leave them out")
+        rings = [np.asarray(f, np.int64) for f in (self.indices, self.quads) if f]
+        frm = np.concatenate([r.ravel() for r in rings])
+        to = np.concatenate([np.roll(r, -1, axis=1).ravel() for r in rings])
+        directed = np.stack([frm, to], 1)
+        if np.any(frm == to):
+            raise ValueError("indices: a face repeats a vertex; Catmull-Clark needs distinct corners")
+        if len(np.unique(directed, axis=0)) != len(directed):
+            raise ValueError("indices: two faces run along an edge in the same direction (a non-manifold or inconsistently wound mesh)")
+        edges = np.unique(np.sort(directed, axis=1), axis=0)
+        if self.creases:
+            c = np.sort(np.asarray(self.creases, np.int64), axis=1)
+            known = np.isin(c[:, 0] * len(self.vertices or ()) + c[:, 1], edges[:, 0] * len(self.vertices or ()) + edges[:, 1])
+            if not known.all():
+                i = int(np.nonzero(~known)[0][0])
+                raise ValueError(f"creases[{i}]: ({self.creases[i][0]}, {self.creases[i][1]}) is not an edge of the mesh")
+
     def triangle_count(self) -> int | None:
-        return len(self.indices) if self.indices is not None else None
+        """Triangles of an inline mesh (None for a file or asset): T + 2Q, or 2·(3T + 4Q)·4^(N−1) after N levels."""
+        if self.vertices is None:
+            return None
+        t, q = len(self.indices or ()), len(self.quads or ())
+        if self.subdivide == 0:
+            return t + 2 * q
+        return 2 * (3 * t + 4 * q) * 4 ** (self.subdivide - 1)
 
 
 class Sphere(ShapeBase):
@@ -154,4 +223,220 @@ class Box(ShapeBase):
         return self
 
 
-Shape = Annotated[Mesh | Sphere | Rectangle | Quad | Box, Field(discriminator="type")]
+class View(NamedTuple):
+    """What a pixel tolerance needs of the scene: the camera's eye and vertical field of view, the film's height."""
+
+    eye: tuple[float, float, float]
+    fov: float
+    height: int
+
+
+class SmoothShape(ShapeBase):
+    """A shape cut into triangles to a tolerance (`tessellation_bounds`)."""
+
+    tolerance: float = Field(
+        default=0.01,
+        ge=1e-6,
+        le=1e6,
+        description="the largest distance between the surface and its triangles, world units (the closed-form bound of "
+        "tessellation_bounds; `max_segments` caps it)",
+    )
+    pixel_tolerance: float | None = Field(
+        default=None,
+        gt=0.0,
+        le=1000.0,
+        description="a tolerance in film pixels, turned into world units at the shape's nearest distance from the camera; "
+        "the finer of this and `tolerance` is kept",
+    )
+    max_segments: int = Field(
+        default=64, ge=1, le=1024, description="most segments along each parameter of a patch, surface or curve piece"
+    )
+
+    def world_points(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def object_tolerance(self, view: View | None, groups: np.ndarray | None = None):
+        """The object-space tolerance (one per group of points, e.g. per patch, when ``groups`` (k, ..., 3) is given)."""
+        m = self.matrix()
+        tol = tb.world_tolerance(self.tolerance, m)
+        if self.pixel_tolerance is None or view is None:
+            return tol
+        pts = groups if groups is not None else self.world_points()[None]
+        world = transform_points(m, np.asarray(pts, np.float64).reshape(-1, 3)).reshape(len(pts), -1, 3)
+        px = tb.pixel_tolerance(self.pixel_tolerance, world, view.eye, view.fov, view.height)
+        px = np.minimum(tol, np.asarray([tb.world_tolerance(float(t), m) for t in np.atleast_1d(px)]))
+        return px if groups is not None else float(px[0])
+
+
+Patch = Annotated[list[Vec3], Field(min_length=16, max_length=16)]
+
+
+class BezierPatches(SmoothShape):
+    type: Literal["bezier_patches"] = Field(default="bezier_patches", description="`bezier_patches`: bicubic Bézier patches")
+    patches: list[Patch] | None = Field(
+        default=None,
+        description="patches of 16 control points each, row by row: point 4i + j is P_ij, i along u and j along v (object space)",
+    )
+    vertices: list[Vec3] | None = Field(default=None, description="the teapot format: control points that `patch_indices` name")
+    patch_indices: list[Annotated[list[int], Field(min_length=16, max_length=16)]] | None = Field(
+        default=None, description="the teapot format: 16 0-based indices into `vertices` per patch, row by row as in `patches`"
+    )
+
+    @model_validator(mode="after")
+    def _check(self, info: ValidationInfo) -> BezierPatches:
+        limit = limits_of(info).max_inline_vertices
+        if (self.patches is None) == (self.vertices is None):
+            raise ValueError("give exactly one of patches, or vertices + patch_indices")
+        if self.patches is not None:
+            if not self.patches:
+                raise ValueError("patches: give at least one patch")
+            if 16 * len(self.patches) > limit:
+                raise ValueError(f"patches: {16 * len(self.patches)} control points exceed the limit max_inline_vertices={limit}")
+        else:
+            if not self.patch_indices:
+                raise ValueError("patch_indices: give at least one patch")
+            if len(self.vertices or ()) > limit or 16 * len(self.patch_indices) > limit:
+                raise ValueError(f"vertices: the control points exceed the limit max_inline_vertices={limit}")
+            idx = np.asarray(self.patch_indices, np.int64)
+            bad = np.nonzero((idx < 0) | (idx >= len(self.vertices or ())))
+            if bad[0].size:
+                t, c = int(bad[0][0]), int(bad[1][0])
+                raise ValueError(f"patch_indices[{t}][{c}]: {int(idx[t, c])} is out of range ({len(self.vertices or ())} vertices)")
+        return self
+
+    def nets(self) -> np.ndarray:
+        """(k, 4, 4, 3) control nets, object space."""
+        if self.patches is not None:
+            return np.asarray(self.patches, np.float64).reshape(-1, 4, 4, 3)
+        return np.asarray(self.vertices, np.float64)[np.asarray(self.patch_indices, np.int64)].reshape(-1, 4, 4, 3)
+
+    def world_points(self) -> np.ndarray:
+        return self.nets().reshape(-1, 3)
+
+    def segments(self, view: View | None = None) -> np.ndarray:
+        """(k, 2) segments (nu, nv) of each patch."""
+        nets = self.nets()
+        return tb.bezier_patch_segments(nets, self.object_tolerance(view, nets), self.max_segments)
+
+    def triangle_count(self, view: View | None = None) -> int:
+        seg = self.segments(view)
+        return int(2 * (seg[:, 0] * seg[:, 1]).sum())
+
+
+class BSplineSurface(SmoothShape):
+    type: Literal["bspline_surface"] = Field(
+        default="bspline_surface", description="`bspline_surface`: a B-spline surface on open uniform knots"
+    )
+    control_points: list[list[Vec3]] = Field(
+        description="the control grid, object space: rows along u, each row the same number of points along v"
+    )
+    degree: tuple[Annotated[int, Field(ge=1, le=7)], Annotated[int, Field(ge=1, le=7)]] = Field(
+        default=(3, 3), description="(p, q): the degrees along u and v; a direction needs at least degree + 1 control points"
+    )
+
+    @model_validator(mode="after")
+    def _check(self, info: ValidationInfo) -> BSplineSurface:
+        rows = self.control_points
+        if not rows or any(len(r) != len(rows[0]) for r in rows):
+            raise ValueError("control_points: give rows of equal length")
+        nu, nv = len(rows), len(rows[0])
+        limit = limits_of(info).max_inline_vertices
+        if nu * nv > limit:
+            raise ValueError(f"control_points: {nu * nv} points exceed the limit max_inline_vertices={limit}")
+        for axis, n, p in (("u", nu, self.degree[0]), ("v", nv, self.degree[1])):
+            if n < p + 1:
+                raise ValueError(f"control_points: degree {p} along {axis} needs at least {p + 1} points (got {n})")
+            if n - p > self.max_segments:
+                raise ValueError(f"max_segments: {self.max_segments} is fewer than the {n - p} knot spans along {axis}")
+        return self
+
+    def grid(self) -> np.ndarray:
+        return np.asarray(self.control_points, np.float64)
+
+    def world_points(self) -> np.ndarray:
+        return self.grid().reshape(-1, 3)
+
+    def segments(self, view: View | None = None) -> tuple[int, int]:
+        return tb.bspline_surface_segments(self.grid(), *self.degree, self.object_tolerance(view), self.max_segments)
+
+    def triangle_count(self, view: View | None = None) -> int:
+        nu, nv = self.segments(view)
+        return 2 * nu * nv
+
+
+class Curve(SmoothShape):
+    type: Literal["curve"] = Field(default="curve", description="`curve`: a Bézier chain or a B-spline, as a tube or a ribbon")
+    control_points: list[Vec3] = Field(min_length=2, description="the centre line's control points, object space")
+    basis: Literal["bezier", "bspline"] = Field(
+        default="bezier",
+        description="bezier: a chain of Bézier pieces of `degree` sharing end points (degree·k + 1 points); "
+        "bspline: one B-spline of `degree` on open uniform knots",
+    )
+    degree: int = Field(default=3, ge=1, le=7, description="the pieces' (or the B-spline's) degree")
+    width: float = Field(gt=0.0, description="the tube's diameter or the ribbon's width, world units before `transform`")
+    geometry: Literal["tube", "ribbon"] = Field(default="tube", description="tube: a swept circle; ribbon: a flat strip")
+    sides: int = Field(default=8, ge=3, le=64, description="a tube's vertices around its circle")
+    facing: Literal["camera", "normal"] = Field(
+        default="camera", description="a ribbon's orientation: turned to the camera, or perpendicular to `normal`"
+    )
+    normal: Vec3 | None = Field(default=None, description="with facing normal: the ribbon's normal direction (object space)")
+
+    @model_validator(mode="after")
+    def _check(self, info: ValidationInfo) -> Curve:
+        n, p = len(self.control_points), self.degree
+        limit = limits_of(info).max_inline_vertices
+        if n > limit:
+            raise ValueError(f"control_points: {n} points exceed the limit max_inline_vertices={limit}")
+        if self.basis == "bezier" and (n - 1) % p:
+            raise ValueError(f"control_points: a Bézier chain of degree {p} has degree·k + 1 points (got {n})")
+        if self.basis == "bspline":
+            if n < p + 1:
+                raise ValueError(f"control_points: a B-spline of degree {p} needs at least {p + 1} points (got {n})")
+            if n - p > self.max_segments:
+                raise ValueError(f"max_segments: {self.max_segments} is fewer than the curve's {n - p} knot spans")
+        if self.geometry == "ribbon" and self.facing == "normal":
+            if self.normal is None or math.hypot(*self.normal) == 0.0:
+                raise ValueError("normal: a ribbon facing a normal needs a non-zero normal")
+        return self
+
+    def world_points(self) -> np.ndarray:
+        return np.asarray(self.control_points, np.float64)
+
+    def segments(self, view: View | None = None) -> list[int]:
+        """Segments per Bézier piece (one entry for a B-spline)."""
+        tol, p = self.object_tolerance(view), self.world_points()
+        if self.basis == "bspline":
+            return [tb.bspline_curve_segments(p, self.degree, tol, self.max_segments)]
+        return tb.bezier_curve_segments(p, self.degree, tol, self.max_segments)
+
+    def triangle_count(self, view: View | None = None) -> int:
+        n = sum(self.segments(view))
+        return 2 * n * (self.sides if self.geometry == "tube" else 1)
+
+
+class Terrain(ShapeBase):
+    type: Literal["terrain"] = Field(default="terrain", description="`terrain`: a heightfield over scattered points, by Delaunay")
+    points: list[Vec3] = Field(
+        min_length=3, description="survey points (x, y, h): the vertex (x, h, y) of a y-up scene, triangulated over (x, y)"
+    )
+
+    @model_validator(mode="after")
+    def _check(self, info: ValidationInfo) -> Terrain:
+        limit = limits_of(info).max_inline_vertices
+        if len(self.points) > limit:
+            raise ValueError(f"points: {len(self.points)} exceed the limit max_inline_vertices={limit}")
+        xy = np.asarray(self.points, np.float64)[:, :2]
+        s = np.linalg.svd(xy - xy.mean(0), compute_uv=False)
+        if s[-1] <= 1e-9 * max(float(s[0]), 1e-300):
+            raise ValueError("points: the (x, y) are all on one line; a terrain needs an area")
+        return self
+
+    def triangle_count(self, view: View | None = None) -> int:
+        """At most 2n − 5 (n points; exactly 2n − 2 − h with h on the hull, in general position)."""
+        return max(1, 2 * len(self.points) - 5)
+
+
+TESSELLATED = (BezierPatches, BSplineSurface, Curve, Terrain)
+
+
+Shape = Annotated[Mesh | Sphere | Rectangle | Quad | Box | BezierPatches | BSplineSurface | Curve | Terrain, Field(discriminator="type")]

@@ -93,8 +93,10 @@ Texture = Annotated[ImageTexture | CheckerTexture, Field(discriminator="type")]
 
 
 def _reflectance_kind(value) -> str:
+    if isinstance(value, dict) and "spectrum" in value:  # a reflectance spectrum is an RGB (service.scene.spectra)
+        return "rgb"
     return "texture" if isinstance(value, (dict, BaseModel)) else "rgb"
 
 
 Reflectance = Annotated[Annotated[Albedo, Tag("rgb")] | Annotated[Texture, Tag("texture")], Discriminator(_reflectance_kind)]
-"""An RGB reflectance in [0, 1] (or one number: grey), or a texture (an object)."""
+"""An RGB reflectance in [0, 1] (or one number: grey, or a reflectance spectrum), or a texture (an object)."""

@@ -15,7 +15,7 @@ import math
 import re
 from typing import Annotated, Any
 
-from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, ValidationInfo
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, ValidationInfo, WithJsonSchema
 
 from .limits import limits_of
 
@@ -64,6 +64,86 @@ def _bounded_components(value: tuple[float, ...], info: ValidationInfo) -> tuple
 Vec3 = Annotated[tuple[float, float, float], AfterValidator(_finite_components), AfterValidator(_bounded_components)]
 """A finite 3-vector (a point or a direction in world units), each |component| <= ``max_coordinate``."""
 
+BLACKBODY_KELVIN = (100.0, 100000.0)
+
+
+def _number(value: Any, where: str, lo: float, hi: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{where}: must be a finite number")
+    if not lo <= value <= hi:
+        raise ValueError(f"{where}: {value:g} must be in [{lo:g}, {hi:g}]")
+    return float(value)
+
+
+def spectral_emission(value: Any) -> Any:
+    """``{"blackbody": K, "scale": Y}`` or ``{"spectrum": [[λ, v], ...], "scale": s}`` → linear RGB (`spectra`); else as is."""
+    if not isinstance(value, dict):
+        return broadcast_scalar(value)
+    from . import spectra
+
+    keys = set(value)
+    scale = _number(value.get("scale", 1.0), "scale", 0.0, 1e9)
+    if keys <= {"blackbody", "scale"} and "blackbody" in keys:
+        return spectra.blackbody_rgb(_number(value["blackbody"], "blackbody", *BLACKBODY_KELVIN), scale)
+    if keys <= {"spectrum", "scale"} and "spectrum" in keys:
+        return spectra.emission_spectrum_rgb(_samples(value["spectrum"]), scale)
+    raise ValueError('give an RGB triple, {"blackbody": kelvin, "scale": luminance} or {"spectrum": [[nm, value], ...], "scale": s}')
+
+
+def spectral_reflectance(value: Any) -> Any:
+    """``{"spectrum": [[λ, ρ], ...]}`` → linear RGB in [0, 1] under D65 (`spectra`); else as is."""
+    if not isinstance(value, dict):
+        return broadcast_scalar(value)
+    from . import spectra
+
+    if set(value) != {"spectrum"}:
+        raise ValueError('give an RGB triple or {"spectrum": [[nm, reflectance], ...]} (reflectances in [0, 1])')
+    return spectra.reflectance_spectrum_rgb(_samples(value["spectrum"]))
+
+
+def _samples(value: Any) -> list:
+    if not isinstance(value, list) or not all(isinstance(p, list) and len(p) == 2 for p in value):
+        raise ValueError("spectrum: give a list of [wavelength nm, value] pairs")
+    for i, p in enumerate(value):
+        for j, c in enumerate(p):
+            if isinstance(c, bool) or not isinstance(c, (int, float)):
+                raise ValueError(f"spectrum[{i}][{j}]: must be a number")
+    return value
+
+
+_RGB_SCHEMA = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
+_SPECTRUM_SCHEMA = {
+    "type": "array",
+    "items": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2},
+    "minItems": 2,
+    "description": "[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm",
+}
+_EMISSION_SCHEMA = {
+    "anyOf": [
+        _RGB_SCHEMA,
+        {"type": "number", "minimum": 0},
+        {
+            "type": "object",
+            "properties": {"blackbody": {"type": "number"}, "scale": {"type": "number", "minimum": 0}},
+            "required": ["blackbody"],
+            "additionalProperties": False,
+        },
+        {
+            "type": "object",
+            "properties": {"spectrum": _SPECTRUM_SCHEMA, "scale": {"type": "number", "minimum": 0}},
+            "required": ["spectrum"],
+            "additionalProperties": False,
+        },
+    ]
+}
+_REFLECTANCE_SCHEMA = {
+    "anyOf": [
+        _RGB_SCHEMA,
+        {"type": "number", "minimum": 0, "maximum": 1},
+        {"type": "object", "properties": {"spectrum": _SPECTRUM_SCHEMA}, "required": ["spectrum"], "additionalProperties": False},
+    ]
+}
+
 RGB = Annotated[
     tuple[float, float, float],
     BeforeValidator(broadcast_scalar),
@@ -80,8 +160,14 @@ def _unit_interval(value: tuple[float, ...]) -> tuple[float, ...]:
     return value
 
 
-Albedo = Annotated[RGB, AfterValidator(_unit_interval)]
-"""A reflectance: linear RGB, each component in [0, 1]."""
+Emission = Annotated[RGB, BeforeValidator(spectral_emission), WithJsonSchema(_EMISSION_SCHEMA)]
+"""An emitted radiance or intensity: linear RGB (each component >= 0; one number: grey), or a spectrum
+converted to RGB when the scene is read: ``{"blackbody": kelvin, "scale": luminance}`` or
+``{"spectrum": [[nm, value], ...], "scale": s}`` (`service.scene.spectra`; docs/surfaces.md)."""
+
+Albedo = Annotated[RGB, AfterValidator(_unit_interval), BeforeValidator(spectral_reflectance), WithJsonSchema(_REFLECTANCE_SCHEMA)]
+"""A reflectance: linear RGB, each component in [0, 1], or a reflectance spectrum ``{"spectrum": [[nm, ρ], ...]}``
+(0 <= ρ <= 1) converted to RGB under D65 when the scene is read (`service.scene.spectra`)."""
 
 
 SHA256 = re.compile(r"^[0-9a-f]{64}$")
