@@ -94,7 +94,7 @@ def subdivide_once(
     mid = 0.5 * (p[edges[:, 0]] + p[edges[:, 1]])
     face_sum = np.zeros((ne, p.shape[1]))
     np.add.at(face_sum, he_edge, fp[fid])
-    ep = np.where(sharp[:, None], mid, 0.5 * mid + 0.25 * face_sum / np.maximum(counts, 1)[:, None])
+    ep = np.where(sharp[:, None], mid, 0.5 * mid + 0.5 * face_sum / np.maximum(counts, 1)[:, None])  # (P0 + P1 + Fa + Fb) / 4
     # vertex points: smooth rule
     valence = np.bincount(edges.ravel(), minlength=nv).astype(np.float64)
     n_faces = np.bincount(frm, minlength=nv).astype(np.float64)
