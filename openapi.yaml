@@ -1981,6 +1981,348 @@ components:
       - alive
       - last_seen
       title: WorkerInfo
+    BSplineSurface:
+      additionalProperties: false
+      properties:
+        material:
+          default: default
+          description: material name or inline material
+          oneOf:
+          - type: string
+          - discriminator:
+              mapping:
+                blinn_phong: '#/components/schemas/BlinnPhong'
+                conductor: '#/components/schemas/Conductor'
+                dielectric: '#/components/schemas/Dielectric'
+                diffuse: '#/components/schemas/Diffuse'
+                mirror: '#/components/schemas/Mirror'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/Diffuse'
+            - $ref: '#/components/schemas/BlinnPhong'
+            - $ref: '#/components/schemas/Mirror'
+            - $ref: '#/components/schemas/Conductor'
+            - $ref: '#/components/schemas/Dielectric'
+          title: Material
+        emission:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              blackbody:
+                type: number
+              scale:
+                minimum: 0
+                type: number
+            required:
+            - blackbody
+            type: object
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+              scale:
+                minimum: 0
+                type: number
+            required:
+            - spectrum
+            type: object
+          - type: 'null'
+          default: null
+          description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
+            makes the shape an area light
+          title: Emission
+        emission_two_sided:
+          default: false
+          description: 'emit from both sides; false: from the front side only'
+          title: Emission Two Sided
+          type: boolean
+        flip_normals:
+          default: false
+          description: turn the front side (the normal, and the side that emits) around
+          title: Flip Normals
+          type: boolean
+        transform:
+          anyOf:
+          - items:
+              oneOf:
+              - $ref: '#/components/schemas/Translate'
+              - $ref: '#/components/schemas/Scale'
+              - $ref: '#/components/schemas/RotateX'
+              - $ref: '#/components/schemas/RotateY'
+              - $ref: '#/components/schemas/RotateZ'
+              - $ref: '#/components/schemas/Matrix'
+            type: array
+          - type: 'null'
+          default: null
+          description: object-to-world steps, applied in the order written
+          title: Transform
+        name:
+          anyOf:
+          - maxLength: 200
+            type: string
+          - type: 'null'
+          default: null
+          description: a label for people; the renderer ignores it
+          title: Name
+        tolerance:
+          default: 0.01
+          description: the largest distance between the surface and its triangles, world units (the closed-form bound of tessellation_bounds;
+            `max_segments` caps it)
+          maximum: 1000000.0
+          minimum: 1.0e-06
+          title: Tolerance
+          type: number
+        pixel_tolerance:
+          anyOf:
+          - exclusiveMinimum: 0.0
+            maximum: 1000.0
+            type: number
+          - type: 'null'
+          default: null
+          description: a tolerance in film pixels, turned into world units at the shape's nearest distance from the camera;
+            the finer of this and `tolerance` is kept
+          title: Pixel Tolerance
+        max_segments:
+          default: 64
+          description: most segments along each parameter of a patch, surface or curve piece
+          maximum: 1024
+          minimum: 1
+          title: Max Segments
+          type: integer
+        type:
+          const: bspline_surface
+          default: bspline_surface
+          description: '`bspline_surface`: a B-spline surface on open uniform knots'
+          title: Type
+          type: string
+        control_points:
+          description: 'the control grid, object space: rows along u, each row the same number of points along v'
+          items:
+            items:
+              maxItems: 3
+              minItems: 3
+              prefixItems:
+              - type: number
+              - type: number
+              - type: number
+              type: array
+            type: array
+          title: Control Points
+          type: array
+        degree:
+          default:
+          - 3
+          - 3
+          description: '(p, q): the degrees along u and v; a direction needs at least degree + 1 control points'
+          maxItems: 2
+          minItems: 2
+          prefixItems:
+          - maximum: 7
+            minimum: 1
+            type: integer
+          - maximum: 7
+            minimum: 1
+            type: integer
+          title: Degree
+          type: array
+      required:
+      - control_points
+      title: BSplineSurface
+      type: object
+    BezierPatches:
+      additionalProperties: false
+      properties:
+        material:
+          default: default
+          description: material name or inline material
+          oneOf:
+          - type: string
+          - discriminator:
+              mapping:
+                blinn_phong: '#/components/schemas/BlinnPhong'
+                conductor: '#/components/schemas/Conductor'
+                dielectric: '#/components/schemas/Dielectric'
+                diffuse: '#/components/schemas/Diffuse'
+                mirror: '#/components/schemas/Mirror'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/Diffuse'
+            - $ref: '#/components/schemas/BlinnPhong'
+            - $ref: '#/components/schemas/Mirror'
+            - $ref: '#/components/schemas/Conductor'
+            - $ref: '#/components/schemas/Dielectric'
+          title: Material
+        emission:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              blackbody:
+                type: number
+              scale:
+                minimum: 0
+                type: number
+            required:
+            - blackbody
+            type: object
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+              scale:
+                minimum: 0
+                type: number
+            required:
+            - spectrum
+            type: object
+          - type: 'null'
+          default: null
+          description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
+            makes the shape an area light
+          title: Emission
+        emission_two_sided:
+          default: false
+          description: 'emit from both sides; false: from the front side only'
+          title: Emission Two Sided
+          type: boolean
+        flip_normals:
+          default: false
+          description: turn the front side (the normal, and the side that emits) around
+          title: Flip Normals
+          type: boolean
+        transform:
+          anyOf:
+          - items:
+              oneOf:
+              - $ref: '#/components/schemas/Translate'
+              - $ref: '#/components/schemas/Scale'
+              - $ref: '#/components/schemas/RotateX'
+              - $ref: '#/components/schemas/RotateY'
+              - $ref: '#/components/schemas/RotateZ'
+              - $ref: '#/components/schemas/Matrix'
+            type: array
+          - type: 'null'
+          default: null
+          description: object-to-world steps, applied in the order written
+          title: Transform
+        name:
+          anyOf:
+          - maxLength: 200
+            type: string
+          - type: 'null'
+          default: null
+          description: a label for people; the renderer ignores it
+          title: Name
+        tolerance:
+          default: 0.01
+          description: the largest distance between the surface and its triangles, world units (the closed-form bound of tessellation_bounds;
+            `max_segments` caps it)
+          maximum: 1000000.0
+          minimum: 1.0e-06
+          title: Tolerance
+          type: number
+        pixel_tolerance:
+          anyOf:
+          - exclusiveMinimum: 0.0
+            maximum: 1000.0
+            type: number
+          - type: 'null'
+          default: null
+          description: a tolerance in film pixels, turned into world units at the shape's nearest distance from the camera;
+            the finer of this and `tolerance` is kept
+          title: Pixel Tolerance
+        max_segments:
+          default: 64
+          description: most segments along each parameter of a patch, surface or curve piece
+          maximum: 1024
+          minimum: 1
+          title: Max Segments
+          type: integer
+        type:
+          const: bezier_patches
+          default: bezier_patches
+          description: '`bezier_patches`: bicubic Bézier patches'
+          title: Type
+          type: string
+        patches:
+          anyOf:
+          - items:
+              items:
+                maxItems: 3
+                minItems: 3
+                prefixItems:
+                - type: number
+                - type: number
+                - type: number
+                type: array
+              maxItems: 16
+              minItems: 16
+              type: array
+            type: array
+          - type: 'null'
+          default: null
+          description: 'patches of 16 control points each, row by row: point 4i + j is P_ij, i along u and j along v (object
+            space)'
+          title: Patches
+        vertices:
+          anyOf:
+          - items:
+              maxItems: 3
+              minItems: 3
+              prefixItems:
+              - type: number
+              - type: number
+              - type: number
+              type: array
+            type: array
+          - type: 'null'
+          default: null
+          description: 'the teapot format: control points that `patch_indices` name'
+          title: Vertices
+        patch_indices:
+          anyOf:
+          - items:
+              items:
+                type: integer
+              maxItems: 16
+              minItems: 16
+              type: array
+            type: array
+          - type: 'null'
+          default: null
+          description: 'the teapot format: 16 0-based indices into `vertices` per patch, row by row as in `patches`'
+          title: Patch Indices
+      title: BezierPatches
+      type: object
     BlinnPhong:
       additionalProperties: false
       properties:
@@ -1997,13 +2339,30 @@ components:
           - 0.5
           description: diffuse reflectance, or a texture
           oneOf:
-          - maxItems: 3
-            minItems: 3
-            prefixItems:
-            - type: number
-            - type: number
-            - type: number
-            type: array
+          - anyOf:
+            - items:
+                type: number
+              maxItems: 3
+              minItems: 3
+              type: array
+            - maximum: 1
+              minimum: 0
+              type: number
+            - additionalProperties: false
+              properties:
+                spectrum:
+                  description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                  items:
+                    items:
+                      type: number
+                    maxItems: 2
+                    minItems: 2
+                    type: array
+                  minItems: 2
+                  type: array
+              required:
+              - spectrum
+              type: object
           - discriminator:
               mapping:
                 checkerboard: '#/components/schemas/CheckerTexture'
@@ -2014,19 +2373,36 @@ components:
             - $ref: '#/components/schemas/CheckerTexture'
           title: Kd
         ks:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - maximum: 1
+            minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+            required:
+            - spectrum
+            type: object
           default:
           - 0.04
           - 0.04
           - 0.04
           description: specular reflectance, linear RGB; kd + ks <= 1 per channel
-          maxItems: 3
-          minItems: 3
-          prefixItems:
-          - type: number
-          - type: number
-          - type: number
           title: Ks
-          type: array
         exponent:
           default: 64.0
           description: Blinn-Phong shininess
@@ -2099,13 +2475,41 @@ components:
           title: Material
         emission:
           anyOf:
-          - maxItems: 3
+          - items:
+              type: number
+            maxItems: 3
             minItems: 3
-            prefixItems:
-            - type: number
-            - type: number
-            - type: number
             type: array
+          - minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              blackbody:
+                type: number
+              scale:
+                minimum: 0
+                type: number
+            required:
+            - blackbody
+            type: object
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+              scale:
+                minimum: 0
+                type: number
+            required:
+            - spectrum
+            type: object
           - type: 'null'
           default: null
           description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
@@ -2271,33 +2675,67 @@ components:
           title: Type
           type: string
         color0:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - maximum: 1
+            minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+            required:
+            - spectrum
+            type: object
           default:
           - 0.8
           - 0.8
           - 0.8
           description: linear-RGB reflectance of the square at (0, 0) and every other one
-          maxItems: 3
-          minItems: 3
-          prefixItems:
-          - type: number
-          - type: number
-          - type: number
           title: Color0
-          type: array
         color1:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - maximum: 1
+            minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+            required:
+            - spectrum
+            type: object
           default:
           - 0.2
           - 0.2
           - 0.2
           description: linear-RGB reflectance of the other squares
-          maxItems: 3
-          minItems: 3
-          prefixItems:
-          - type: number
-          - type: number
-          - type: number
           title: Color1
-          type: array
         checks:
           default:
           - 8
@@ -2422,19 +2860,36 @@ components:
           title: K
           type: array
         tint:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - maximum: 1
+            minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+            required:
+            - spectrum
+            type: object
           default:
           - 1.0
           - 1.0
           - 1.0
           description: linear-RGB factor on the Fresnel reflectance
-          maxItems: 3
-          minItems: 3
-          prefixItems:
-          - type: number
-          - type: number
-          - type: number
           title: Tint
-          type: array
       title: Conductor
       type: object
     Crop:
@@ -2468,6 +2923,210 @@ components:
       - y1
       title: Crop
       type: object
+    Curve:
+      additionalProperties: false
+      properties:
+        material:
+          default: default
+          description: material name or inline material
+          oneOf:
+          - type: string
+          - discriminator:
+              mapping:
+                blinn_phong: '#/components/schemas/BlinnPhong'
+                conductor: '#/components/schemas/Conductor'
+                dielectric: '#/components/schemas/Dielectric'
+                diffuse: '#/components/schemas/Diffuse'
+                mirror: '#/components/schemas/Mirror'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/Diffuse'
+            - $ref: '#/components/schemas/BlinnPhong'
+            - $ref: '#/components/schemas/Mirror'
+            - $ref: '#/components/schemas/Conductor'
+            - $ref: '#/components/schemas/Dielectric'
+          title: Material
+        emission:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              blackbody:
+                type: number
+              scale:
+                minimum: 0
+                type: number
+            required:
+            - blackbody
+            type: object
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+              scale:
+                minimum: 0
+                type: number
+            required:
+            - spectrum
+            type: object
+          - type: 'null'
+          default: null
+          description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
+            makes the shape an area light
+          title: Emission
+        emission_two_sided:
+          default: false
+          description: 'emit from both sides; false: from the front side only'
+          title: Emission Two Sided
+          type: boolean
+        flip_normals:
+          default: false
+          description: turn the front side (the normal, and the side that emits) around
+          title: Flip Normals
+          type: boolean
+        transform:
+          anyOf:
+          - items:
+              oneOf:
+              - $ref: '#/components/schemas/Translate'
+              - $ref: '#/components/schemas/Scale'
+              - $ref: '#/components/schemas/RotateX'
+              - $ref: '#/components/schemas/RotateY'
+              - $ref: '#/components/schemas/RotateZ'
+              - $ref: '#/components/schemas/Matrix'
+            type: array
+          - type: 'null'
+          default: null
+          description: object-to-world steps, applied in the order written
+          title: Transform
+        name:
+          anyOf:
+          - maxLength: 200
+            type: string
+          - type: 'null'
+          default: null
+          description: a label for people; the renderer ignores it
+          title: Name
+        tolerance:
+          default: 0.01
+          description: the largest distance between the surface and its triangles, world units (the closed-form bound of tessellation_bounds;
+            `max_segments` caps it)
+          maximum: 1000000.0
+          minimum: 1.0e-06
+          title: Tolerance
+          type: number
+        pixel_tolerance:
+          anyOf:
+          - exclusiveMinimum: 0.0
+            maximum: 1000.0
+            type: number
+          - type: 'null'
+          default: null
+          description: a tolerance in film pixels, turned into world units at the shape's nearest distance from the camera;
+            the finer of this and `tolerance` is kept
+          title: Pixel Tolerance
+        max_segments:
+          default: 64
+          description: most segments along each parameter of a patch, surface or curve piece
+          maximum: 1024
+          minimum: 1
+          title: Max Segments
+          type: integer
+        type:
+          const: curve
+          default: curve
+          description: '`curve`: a Bézier chain or a B-spline, as a tube or a ribbon'
+          title: Type
+          type: string
+        control_points:
+          description: the centre line's control points, object space
+          items:
+            maxItems: 3
+            minItems: 3
+            prefixItems:
+            - type: number
+            - type: number
+            - type: number
+            type: array
+          minItems: 2
+          title: Control Points
+          type: array
+        basis:
+          default: bezier
+          description: 'bezier: a chain of Bézier pieces of `degree` sharing end points (degree·k + 1 points); bspline: one
+            B-spline of `degree` on open uniform knots'
+          enum:
+          - bezier
+          - bspline
+          title: Basis
+          type: string
+        degree:
+          default: 3
+          description: the pieces' (or the B-spline's) degree
+          maximum: 7
+          minimum: 1
+          title: Degree
+          type: integer
+        width:
+          description: the tube's diameter or the ribbon's width, world units before `transform`
+          exclusiveMinimum: 0.0
+          title: Width
+          type: number
+        geometry:
+          default: tube
+          description: 'tube: a swept circle; ribbon: a flat strip'
+          enum:
+          - tube
+          - ribbon
+          title: Geometry
+          type: string
+        sides:
+          default: 8
+          description: a tube's vertices around its circle
+          maximum: 64
+          minimum: 3
+          title: Sides
+          type: integer
+        facing:
+          default: camera
+          description: 'a ribbon''s orientation: turned to the camera, or perpendicular to `normal`'
+          enum:
+          - camera
+          - normal
+          title: Facing
+          type: string
+        normal:
+          anyOf:
+          - maxItems: 3
+            minItems: 3
+            prefixItems:
+            - type: number
+            - type: number
+            - type: number
+            type: array
+          - type: 'null'
+          default: null
+          description: 'with facing normal: the ribbon''s normal direction (object space)'
+          title: Normal
+      required:
+      - control_points
+      - width
+      title: Curve
+      type: object
     Dielectric:
       additionalProperties: false
       properties:
@@ -2485,19 +3144,36 @@ components:
           title: Ior
           type: number
         tint:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - maximum: 1
+            minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+            required:
+            - spectrum
+            type: object
           default:
           - 1.0
           - 1.0
           - 1.0
           description: scales reflection and transmission
-          maxItems: 3
-          minItems: 3
-          prefixItems:
-          - type: number
-          - type: number
-          - type: number
           title: Tint
-          type: array
       title: Dielectric
       type: object
     Diffuse:
@@ -2516,13 +3192,30 @@ components:
           - 0.5
           description: linear-RGB albedo, or a texture
           oneOf:
-          - maxItems: 3
-            minItems: 3
-            prefixItems:
-            - type: number
-            - type: number
-            - type: number
-            type: array
+          - anyOf:
+            - items:
+                type: number
+              maxItems: 3
+              minItems: 3
+              type: array
+            - maximum: 1
+              minimum: 0
+              type: number
+            - additionalProperties: false
+              properties:
+                spectrum:
+                  description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                  items:
+                    items:
+                      type: number
+                    maxItems: 2
+                    minItems: 2
+                    type: array
+                  minItems: 2
+                  type: array
+              required:
+              - spectrum
+              type: object
           - discriminator:
               mapping:
                 checkerboard: '#/components/schemas/CheckerTexture'
@@ -2549,16 +3242,45 @@ components:
           title: Type
           type: string
         radiance:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              blackbody:
+                type: number
+              scale:
+                minimum: 0
+                type: number
+            required:
+            - blackbody
+            type: object
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+              scale:
+                minimum: 0
+                type: number
+            required:
+            - spectrum
+            type: object
           description: constant radiance in W·sr⁻¹·m⁻², linear RGB, arriving from every direction (seen by every ray that
             leaves the scene)
-          maxItems: 3
-          minItems: 3
-          prefixItems:
-          - type: number
-          - type: number
-          - type: number
           title: Radiance
-          type: array
       required:
       - radiance
       title: EnvironmentLight
@@ -2783,13 +3505,41 @@ components:
           title: Material
         emission:
           anyOf:
-          - maxItems: 3
+          - items:
+              type: number
+            maxItems: 3
             minItems: 3
-            prefixItems:
-            - type: number
-            - type: number
-            - type: number
             type: array
+          - minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              blackbody:
+                type: number
+              scale:
+                minimum: 0
+                type: number
+            required:
+            - blackbody
+            type: object
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+              scale:
+                minimum: 0
+                type: number
+            required:
+            - spectrum
+            type: object
           - type: 'null'
           default: null
           description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
@@ -2918,6 +3668,45 @@ components:
           default: null
           description: file format of `file` or `asset`
           title: Format
+        quads:
+          anyOf:
+          - items:
+              maxItems: 4
+              minItems: 4
+              prefixItems:
+              - type: integer
+              - type: integer
+              - type: integer
+              - type: integer
+              type: array
+            type: array
+          - type: 'null'
+          default: null
+          description: 'inline quadrilaterals beside (or instead of) `indices`: 0-based indices into `vertices`, counter-clockwise;
+            each becomes two triangles, or four quads per `subdivide` level'
+          title: Quads
+        subdivide:
+          default: 0
+          description: 'Catmull-Clark levels (inline meshes): each face of k corners becomes k quads, then each quad 4; the
+            triangle count is checked before any is made'
+          maximum: 64
+          minimum: 0
+          title: Subdivide
+          type: integer
+        creases:
+          anyOf:
+          - items:
+              maxItems: 2
+              minItems: 2
+              prefixItems:
+              - type: integer
+              - type: integer
+              type: array
+            type: array
+          - type: 'null'
+          default: null
+          description: edges (pairs of vertex indices) kept sharp by `subdivide`, like the boundary
+          title: Creases
       title: Mesh
       type: object
     Mirror:
@@ -2930,19 +3719,36 @@ components:
           title: Type
           type: string
         reflectance:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - maximum: 1
+            minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+            required:
+            - spectrum
+            type: object
           default:
           - 1.0
           - 1.0
           - 1.0
           description: linear-RGB factor on the reflected light
-          maxItems: 3
-          minItems: 3
-          prefixItems:
-          - type: number
-          - type: number
-          - type: number
           title: Reflectance
-          type: array
       title: Mirror
       type: object
     MitchellFilter:
@@ -3142,15 +3948,44 @@ components:
           title: Position
           type: array
         intensity:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              blackbody:
+                type: number
+              scale:
+                minimum: 0
+                type: number
+            required:
+            - blackbody
+            type: object
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+              scale:
+                minimum: 0
+                type: number
+            required:
+            - spectrum
+            type: object
           description: 'radiant intensity in W·sr⁻¹, linear RGB: irradiance I·cos θ / d² at distance d'
-          maxItems: 3
-          minItems: 3
-          prefixItems:
-          - type: number
-          - type: number
-          - type: number
           title: Intensity
-          type: array
       required:
       - position
       - intensity
@@ -3203,13 +4038,41 @@ components:
           title: Material
         emission:
           anyOf:
-          - maxItems: 3
+          - items:
+              type: number
+            maxItems: 3
             minItems: 3
-            prefixItems:
-            - type: number
-            - type: number
-            - type: number
             type: array
+          - minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              blackbody:
+                type: number
+              scale:
+                minimum: 0
+                type: number
+            required:
+            - blackbody
+            type: object
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+              scale:
+                minimum: 0
+                type: number
+            required:
+            - spectrum
+            type: object
           - type: 'null'
           default: null
           description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
@@ -3318,13 +4181,41 @@ components:
           title: Material
         emission:
           anyOf:
-          - maxItems: 3
+          - items:
+              type: number
+            maxItems: 3
             minItems: 3
-            prefixItems:
-            - type: number
-            - type: number
-            - type: number
             type: array
+          - minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              blackbody:
+                type: number
+              scale:
+                minimum: 0
+                type: number
+            required:
+            - blackbody
+            type: object
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+              scale:
+                minimum: 0
+                type: number
+            required:
+            - spectrum
+            type: object
           - type: 'null'
           default: null
           description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
@@ -3446,13 +4337,41 @@ components:
           title: Material
         emission:
           anyOf:
-          - maxItems: 3
+          - items:
+              type: number
+            maxItems: 3
             minItems: 3
-            prefixItems:
-            - type: number
-            - type: number
-            - type: number
             type: array
+          - minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              blackbody:
+                type: number
+              scale:
+                minimum: 0
+                type: number
+            required:
+            - blackbody
+            type: object
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+              scale:
+                minimum: 0
+                type: number
+            required:
+            - spectrum
+            type: object
           - type: 'null'
           default: null
           description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
@@ -3536,6 +4455,127 @@ components:
           title: Radius
           type: number
       title: TentFilter
+      type: object
+    Terrain:
+      additionalProperties: false
+      properties:
+        material:
+          default: default
+          description: material name or inline material
+          oneOf:
+          - type: string
+          - discriminator:
+              mapping:
+                blinn_phong: '#/components/schemas/BlinnPhong'
+                conductor: '#/components/schemas/Conductor'
+                dielectric: '#/components/schemas/Dielectric'
+                diffuse: '#/components/schemas/Diffuse'
+                mirror: '#/components/schemas/Mirror'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/Diffuse'
+            - $ref: '#/components/schemas/BlinnPhong'
+            - $ref: '#/components/schemas/Mirror'
+            - $ref: '#/components/schemas/Conductor'
+            - $ref: '#/components/schemas/Dielectric'
+          title: Material
+        emission:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              blackbody:
+                type: number
+              scale:
+                minimum: 0
+                type: number
+            required:
+            - blackbody
+            type: object
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+              scale:
+                minimum: 0
+                type: number
+            required:
+            - spectrum
+            type: object
+          - type: 'null'
+          default: null
+          description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
+            makes the shape an area light
+          title: Emission
+        emission_two_sided:
+          default: false
+          description: 'emit from both sides; false: from the front side only'
+          title: Emission Two Sided
+          type: boolean
+        flip_normals:
+          default: false
+          description: turn the front side (the normal, and the side that emits) around
+          title: Flip Normals
+          type: boolean
+        transform:
+          anyOf:
+          - items:
+              oneOf:
+              - $ref: '#/components/schemas/Translate'
+              - $ref: '#/components/schemas/Scale'
+              - $ref: '#/components/schemas/RotateX'
+              - $ref: '#/components/schemas/RotateY'
+              - $ref: '#/components/schemas/RotateZ'
+              - $ref: '#/components/schemas/Matrix'
+            type: array
+          - type: 'null'
+          default: null
+          description: object-to-world steps, applied in the order written
+          title: Transform
+        name:
+          anyOf:
+          - maxLength: 200
+            type: string
+          - type: 'null'
+          default: null
+          description: a label for people; the renderer ignores it
+          title: Name
+        type:
+          const: terrain
+          default: terrain
+          description: '`terrain`: a heightfield over scattered points, by Delaunay'
+          title: Type
+          type: string
+        points:
+          description: 'survey points (x, y, h): the vertex (x, h, y) of a y-up scene, triangulated over (x, y)'
+          items:
+            maxItems: 3
+            minItems: 3
+            prefixItems:
+            - type: number
+            - type: number
+            - type: number
+            type: array
+          minItems: 3
+          title: Points
+          type: array
+      required:
+      - points
+      title: Terrain
       type: object
     Translate:
       additionalProperties: false
@@ -3797,11 +4837,15 @@ components:
           items:
             discriminator:
               mapping:
+                bezier_patches: '#/components/schemas/BezierPatches'
                 box: '#/components/schemas/Box'
+                bspline_surface: '#/components/schemas/BSplineSurface'
+                curve: '#/components/schemas/Curve'
                 mesh: '#/components/schemas/Mesh'
                 quad: '#/components/schemas/Quad'
                 rectangle: '#/components/schemas/Rectangle'
                 sphere: '#/components/schemas/Sphere'
+                terrain: '#/components/schemas/Terrain'
               propertyName: type
             oneOf:
             - $ref: '#/components/schemas/Mesh'
@@ -3809,6 +4853,10 @@ components:
             - $ref: '#/components/schemas/Rectangle'
             - $ref: '#/components/schemas/Quad'
             - $ref: '#/components/schemas/Box'
+            - $ref: '#/components/schemas/BezierPatches'
+            - $ref: '#/components/schemas/BSplineSurface'
+            - $ref: '#/components/schemas/Curve'
+            - $ref: '#/components/schemas/Terrain'
           title: Shapes
           type: array
         lights:
