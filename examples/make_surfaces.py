@@ -67,7 +67,7 @@ CUBE_Q = [[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4], 
 
 
 def subdivision() -> dict:
-    d = base("catmull-clark", (0.0, 2.5, 6.5), (0.0, 0.6, 0.0))
+    d = base("catmull-clark", (0.0, 3.0, 9.0), (0.0, 0.7, 0.0))
     d["materials"]["clay"] = {"type": "diffuse", "reflectance": [0.7, 0.55, 0.4]}
     for x, levels, creases in ((-2.2, 0, None), (0.0, 1, None), (2.2, 3, [[2, 3], [3, 7], [7, 6], [6, 2]])):
         shape = {"type": "mesh", "vertices": CUBE_V, "quads": CUBE_Q, "subdivide": levels, "material": "clay"}

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import re
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -72,15 +73,24 @@ def _mesh_triangles(indices: Any, quads: Any, subdivide: Any) -> int:
     return t + 2 * q
 
 
+@lru_cache(maxsize=1)
+def _shape_adapter():
+    from pydantic import TypeAdapter
+
+    from .shapes import Shape
+
+    return TypeAdapter(Shape)
+
+
 def _tessellated_triangles(shape: dict, data: dict, limits: Limits) -> int:
     """The triangles a smooth shape or terrain becomes, from its model; 0 where it does not validate (reported later)."""
-    from pydantic import TypeAdapter, ValidationError
+    from pydantic import ValidationError
 
     from .camera import Camera
-    from .shapes import Shape, View
+    from .shapes import View
 
     try:
-        model = TypeAdapter(Shape).validate_python(shape, context={"limits": limits})
+        model = _shape_adapter().validate_python(shape, context={"limits": limits})
     except (ValidationError, ValueError, TypeError):
         return 0
     view = None

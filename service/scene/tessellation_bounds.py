@@ -116,15 +116,20 @@ def bspline_surface_segments(grid: np.ndarray, pu: int, pv: int, tol: float, max
     return spans_rounded(int(nu), g.shape[0] - pu, max_segments), spans_rounded(int(nv), g.shape[1] - pv, max_segments)
 
 
-def bezier_curve_segments(points: np.ndarray, degree: int, tol: float, max_segments: int) -> list[int]:
-    """Segments of each Bézier piece of a chain (pieces share end points: len = degree·k + 1)."""
+def bezier_pieces(points: np.ndarray, degree: int) -> np.ndarray:
+    """(k, degree + 1, 3) control points of the pieces of a Bézier chain (pieces share end points: len = degree·k + 1)."""
     p = np.asarray(points, np.float64)
-    out = []
-    for k in range((len(p) - 1) // degree):
-        piece = p[k * degree : (k + 1) * degree + 1]
-        m = degree * (degree - 1) * float(np.linalg.norm(np.diff(piece, 2, axis=0), axis=-1).max()) if degree >= 2 else 0.0
-        out.append(int(segments_for(m, tol, max_segments, curve=True)))
-    return out
+    k = (len(p) - 1) // degree
+    return p[np.arange(k)[:, None] * degree + np.arange(degree + 1)[None, :]]
+
+
+def bezier_curve_segments(points: np.ndarray, degree: int, tol: float, max_segments: int) -> list[int]:
+    """Segments of each Bézier piece of a chain."""
+    pieces = bezier_pieces(points, degree)
+    if degree < 2:
+        return [1] * len(pieces)
+    m = degree * (degree - 1) * np.linalg.norm(np.diff(pieces, 2, axis=1), axis=-1).max(axis=1)
+    return np.atleast_1d(segments_for(m, tol, max_segments, curve=True)).tolist()
 
 
 def bspline_curve_segments(points: np.ndarray, degree: int, tol: float, max_segments: int) -> int:

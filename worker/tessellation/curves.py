@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from service.scene.tessellation_bounds import bezier_pieces
+
 from . import bspline
 from .bezier import bernstein, bernstein_derivative
 
@@ -30,13 +32,17 @@ def centre_line(points: np.ndarray, basis: str, degree: int, segments: list[int]
     if basis == "bspline":
         t = np.linspace(0.0, 1.0, segments[0] + 1)
         return bspline.basis(len(p), degree, t) @ p, bspline.basis_derivative(len(p), degree, t) @ p
-    pos, tan = [], []
-    for k, n in enumerate(segments):
-        piece = p[k * degree : (k + 1) * degree + 1]
-        t = np.linspace(0.0, 1.0, n + 1)[(1 if k else 0) :]  # pieces share their end points
-        pos.append(bernstein(degree, t) @ piece)
-        tan.append(bernstein_derivative(degree, t) @ piece)
-    return np.concatenate(pos), np.concatenate(tan)
+    pieces = bezier_pieces(p, degree)
+    n = np.asarray(segments, np.int64)
+    # every piece's samples at t = i / n_k, i = 0 .. n_k, the shared end point once (the first piece keeps its t = 0)
+    piece = np.repeat(np.arange(len(n)), n + 1)
+    first = np.repeat(np.cumsum(n + 1) - (n + 1), n + 1)
+    t = (np.arange(len(piece)) - first) / n[piece]
+    keep = (t > 0) | (piece == 0)
+    piece, t = piece[keep], t[keep]
+    pos = np.einsum("si,sic->sc", bernstein(degree, t), pieces[piece])
+    tan = np.einsum("si,sic->sc", bernstein_derivative(degree, t), pieces[piece])
+    return pos, tan
 
 
 def _unit(a: np.ndarray, fallback: np.ndarray) -> np.ndarray:
