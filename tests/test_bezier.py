@@ -136,3 +136,19 @@ def test_render_sees_a_flat_patch_where_it_is():
     t = np.arange(4) / 3.0 - 0.5  # the square [-0.5, 0.5]² at z = 0 as a bicubic patch
     pts = [[float(x), float(y), 0.0] for x in t for y in t]
     assert_covers_square(render_alpha({"type": "bezier_patches", "patches": [pts]}), 0.5)
+
+
+def test_pixel_tolerance_is_finer_near_the_camera_and_bounds_the_projected_error():
+    """At distance d a pixel spans 2·d·tan(fov/2)/height: a patch nearer the camera gets more triangles."""
+    from service.scene.tessellation_bounds import pixel_tolerance
+
+    net = random_net(12) * 0.2
+    shape = {"type": "bezier_patches", "patches": [net.reshape(16, 3).tolist()], "tolerance": 1.0, "pixel_tolerance": 1.0}
+    counts = []
+    for z in (-20.0, -5.0, 1.0):
+        s = validate_scene(scene([dict(shape, transform=[{"translate": [0, 0, z]}])]))
+        counts.append(s.shapes[0].triangle_count(s.view()))
+    assert counts[0] < counts[1] < counts[2]
+    # the conversion itself: 1 pixel of a 16-pixel-high film at 40° and distance 3 from the eye
+    tol = pixel_tolerance(1.0, np.array([[0.0, 0.0, 0.0]]), (0.0, 0.0, 3.0), 40.0, 16)
+    np.testing.assert_allclose(tol, 2 * 3 * np.tan(np.radians(20)) / 16)

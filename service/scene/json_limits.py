@@ -101,7 +101,7 @@ def _tessellated_triangles(shape: dict, data: dict, limits: Limits) -> int:
             view = View(cam.eye, cam.fov, film["height"])
         except (ValidationError, ValueError, TypeError):
             view = None
-    return model.triangle_count(view)  # type: ignore[union-attr]
+    return model.triangle_count(view)
 
 
 def count_problems(data: Any, limits: Limits) -> list[str]:

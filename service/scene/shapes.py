@@ -264,7 +264,7 @@ class SmoothShape(ShapeBase):
         pts = groups if groups is not None else self.world_points()[None]
         world = transform_points(m, np.asarray(pts, np.float64).reshape(-1, 3)).reshape(len(pts), -1, 3)
         px = tb.pixel_tolerance(self.pixel_tolerance, world, view.eye, view.fov, view.height)
-        px = np.minimum(tol, np.asarray([tb.world_tolerance(float(t), m) for t in np.atleast_1d(px)]))
+        px = np.minimum(tol, np.atleast_1d(px) * (tol / self.tolerance))  # the same stretch as the world tolerance
         return px if groups is not None else float(px[0])
 
 

@@ -133,7 +133,9 @@ def subdivide_once(
     return new_points, quads, new_creases
 
 
-def subdivide(points: np.ndarray, faces: list[np.ndarray], levels: int, creases: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def subdivide(
+    points: np.ndarray, faces: list[np.ndarray], levels: int, creases: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray | list[np.ndarray]]:
     """``levels`` Catmull-Clark levels: (points, quads). Zero levels: the faces as they are (a list)."""
     quads = None
     for _ in range(levels):
@@ -160,14 +162,15 @@ def limit_position(points: np.ndarray, quads: np.ndarray, vertex: int) -> np.nda
 
 
 def subdivide_mesh(
-    vertices: np.ndarray,
-    triangles: np.ndarray | None,
-    quads: np.ndarray | None,
+    vertices,
+    triangles,
+    quads,
     levels: int,
     uvs: np.ndarray | None = None,
     creases: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
-    """(vertices, triangles, normals, uvs or None) of the mesh after ``levels`` Catmull-Clark levels."""
+    """(vertices, triangles, normals, uvs or None) of the mesh after ``levels`` Catmull-Clark levels
+    (vertices (n, 3), triangles (t, 3) and quads (q, 4): arrays or lists, either faces None)."""
     faces = [np.asarray(f, np.int64).reshape(-1, k) for f, k in ((triangles, 3), (quads, 4)) if f is not None and len(f)]
     pts = np.asarray(vertices, np.float64)
     if uvs is not None:
