@@ -70,3 +70,13 @@ def test_the_early_json_count_includes_what_shapes_become():
     d = scene([dict(cube, subdivide=2), dict(patches, tolerance=0.05)])
     assert count_problems(d, Limits(max_triangles=validate_scene(d).inline_triangle_count())) == []
     assert count_problems(d, Limits(max_triangles=validate_scene(d).inline_triangle_count() - 1)) != []
+
+
+def test_a_shape_type_that_is_not_a_string_is_a_field_error_not_a_crash():
+    """Found by the API fuzz test: ``"type": {}`` beside terrain-like fields reached a set lookup (unhashable)."""
+    from service.scene import SceneError
+
+    d = scene([{"type": {}, "points": [[0, 0, 0]] * 3}])
+    assert count_problems(d, Limits()) == []
+    with pytest.raises(SceneError, match=r"shapes\[0\]"):
+        validate_scene(d)

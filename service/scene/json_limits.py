@@ -131,7 +131,7 @@ def count_problems(data: Any, limits: Limits) -> list[str]:
                     levels, limit = shape["subdivide"], limits.max_triangles
                     errors.append(f"shapes[{i}].subdivide: {levels} levels make {n} triangles, beyond the limit max_triangles={limit}")
                 triangles += n
-            elif kind in _TESSELLATED:
+            elif isinstance(kind, str) and kind in _TESSELLATED:
                 n = _tessellated_triangles(shape, data, limits)
                 if n > limits.max_triangles:
                     field = "points" if kind == "terrain" else "tolerance"

@@ -285,7 +285,7 @@ class BezierPatches(SmoothShape):
     @model_validator(mode="after")
     def _check(self, info: ValidationInfo) -> BezierPatches:
         limit = limits_of(info).max_inline_vertices
-        if (self.patches is None) == (self.vertices is None):
+        if (self.patches is None) == (self.vertices is None) or (self.patches is not None and self.patch_indices is not None):
             raise ValueError("give exactly one of patches, or vertices + patch_indices")
         if self.patches is not None:
             if not self.patches:

@@ -34,9 +34,8 @@ def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     """Unit area-weighted vertex normals of an indexed mesh (a vertex of no triangle: +y)."""
     v = vertices[triangles]
     fn = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
-    n = np.zeros_like(vertices)
-    for k in range(3):
-        np.add.at(n, triangles[:, k], fn)
+    corners = triangles.ravel()  # each triangle's normal added to its three corners (bincount: a sum per vertex)
+    n = np.stack([np.bincount(corners, weights=np.repeat(fn[:, c], 3), minlength=len(vertices)) for c in range(3)], 1)
     length = np.linalg.norm(n, axis=1, keepdims=True)
     return np.where(length > 0, n / np.where(length > 0, length, 1.0), [0.0, 1.0, 0.0])
 
