@@ -40,6 +40,11 @@ class NonManifold(ValueError):
     """An edge is shared by more than two faces (or twice in the same direction)."""
 
 
+def _sums(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
+    """(n, d): the rows of ``values`` summed by ``index`` (np.bincount per column; np.add.at is many times slower)."""
+    return np.stack([np.bincount(index, weights=values[:, c], minlength=n) for c in range(values.shape[1])], 1)
+
+
 def _half_edges(faces: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(from, to, face index, corner index) of every half-edge; faces: arrays (f, k) for k = 3, 4."""
     frm, to, fid, cid = [], [], [], []
@@ -57,14 +62,16 @@ def _half_edges(faces: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.nda
 def edges_of(faces: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(edges (e, 2) sorted pairs, edge of each half-edge, faces per edge); raises NonManifold."""
     frm, to, _, _ = _half_edges(faces)
-    pairs = np.sort(np.stack([frm, to], 1), axis=1)
-    edges, inverse, counts = np.unique(pairs, axis=0, return_inverse=True, return_counts=True)
+    n = int(max(frm.max(initial=0), to.max(initial=0))) + 1
+    lo, hi = np.minimum(frm, to), np.maximum(frm, to)
+    # one int64 key per vertex pair (a 1-D unique is many times faster than np.unique(axis=0))
+    keys, inverse, counts = np.unique(lo * n + hi, return_inverse=True, return_counts=True)
+    edges = np.stack([keys // n, keys % n], 1)
     inverse = inverse.ravel()
     if counts.size and counts.max() > 2:
         a, b = edges[int(np.argmax(counts))]
         raise NonManifold(f"edge ({a}, {b}) is shared by {int(counts.max())} faces; Catmull-Clark needs at most two")
-    directed = np.unique(np.stack([frm, to], 1), axis=0)
-    if len(directed) != len(frm):
+    if len(np.unique(frm * n + to)) != len(frm):
         raise NonManifold("two faces run along an edge in the same direction (inconsistent winding)")
     return edges, inverse, counts
 
@@ -81,9 +88,7 @@ def subdivide_once(
     ne = len(edges)
     # face points
     corners = np.bincount(fid, minlength=nf).astype(np.float64)
-    fp = np.zeros((nf, p.shape[1]))
-    np.add.at(fp, fid, p[frm])
-    fp /= corners[:, None]
+    fp = _sums(fid, p[frm], nf) / corners[:, None]
     # sharp edges: boundary (one face) and creases
     sharp = counts == 1
     if creases is not None and len(creases):
@@ -92,26 +97,20 @@ def subdivide_once(
         sharp |= np.isin(keys, c[:, 0] * nv + c[:, 1])
     # edge points
     mid = 0.5 * (p[edges[:, 0]] + p[edges[:, 1]])
-    face_sum = np.zeros((ne, p.shape[1]))
-    np.add.at(face_sum, he_edge, fp[fid])
+    face_sum = _sums(he_edge, fp[fid], ne)
     ep = np.where(sharp[:, None], mid, 0.5 * mid + 0.5 * face_sum / np.maximum(counts, 1)[:, None])  # (P0 + P1 + Fa + Fb) / 4
     # vertex points: smooth rule
     valence = np.bincount(edges.ravel(), minlength=nv).astype(np.float64)
     n_faces = np.bincount(frm, minlength=nv).astype(np.float64)
-    f_sum = np.zeros_like(p)
-    np.add.at(f_sum, frm, fp[fid])
-    r_sum = np.zeros_like(p)
-    np.add.at(r_sum, edges[:, 0], mid)
-    np.add.at(r_sum, edges[:, 1], mid)
+    f_sum = _sums(frm, fp[fid], nv)
+    r_sum = _sums(edges.ravel(), np.repeat(mid, 2, axis=0), nv)
     n = np.maximum(valence, 1.0)[:, None]
     f_bar = f_sum / np.maximum(n_faces, 1.0)[:, None]
     vp = (f_bar + 2.0 * r_sum / n + (n - 3.0) * p) / n
     # sharp rules
     n_sharp = np.bincount(edges[sharp].ravel(), minlength=nv)
-    nb_sum = np.zeros_like(p)
     se = edges[sharp]
-    np.add.at(nb_sum, se[:, 0], p[se[:, 1]])
-    np.add.at(nb_sum, se[:, 1], p[se[:, 0]])
+    nb_sum = _sums(se.ravel(), p[se[:, ::-1].ravel()], nv)  # each sharp edge adds the other end to both ends
     crease_v = n_sharp == 2
     vp[crease_v] = (6.0 * p[crease_v] + nb_sum[crease_v]) / 8.0
     corner = n_sharp >= 3
