@@ -210,6 +210,15 @@ paths:
           description: 'idempotency key: a retried submit with the same token returns the first job'
           title: Client Token
         description: 'idempotency key: a retried submit with the same token returns the first job'
+      - name: no_cache
+        in: query
+        required: false
+        schema:
+          type: boolean
+          description: render even when the render cache has this user's done job of the same scene (see SubmitResult.cached)
+          default: false
+          title: No Cache
+        description: render even when the render cache has this user's done job of the same scene (see SubmitResult.cached)
       responses:
         '201':
           description: Successful Response
@@ -218,7 +227,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/SubmitResult'
         '200':
-          description: the client token named a job submitted before
+          description: 'the client token, or the render cache (`cached: true`), named a job submitted before'
           content:
             application/json:
               schema:
@@ -1767,7 +1776,13 @@ components:
         created:
           type: boolean
           title: Created
-          description: false when the client token named a job submitted before
+          description: false when the client token or the render cache named a job submitted before
+        cached:
+          type: boolean
+          title: Cached
+          description: 'true when the render cache answered: this user has a done job of the same scene, assets and renderer
+            version, and `id` is that job (its image is ready); submit with no_cache=true to render again'
+          default: false
       type: object
       required:
       - id
@@ -2608,6 +2623,14 @@ components:
           default: false
           description: store the EXR colour channels as half floats
           title: Half
+          type: boolean
+        denoise:
+          default: false
+          description: 'also store the frame denoised by Intel Open Image Denoise (guided by the albedo and normal AOVs) as
+            the EXR channels denoised.R/G/B; R G B A stay as rendered. Works best with filter {"type": "box"}: a wider filter
+            spreads each sample''s noise over its neighbours, which the denoiser keeps as detail. Needs pyoidn where the frame
+            is assembled'
+          title: Denoise
           type: boolean
       required:
       - width

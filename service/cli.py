@@ -27,6 +27,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from .cli_denoise import denoise as denoise_command
 from .settings import Settings
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="clfarm: a distributed OpenCL render farm.")
@@ -108,12 +109,12 @@ def _fail_on_errors(fn):
 
 
 # -- submitting and watching ----------------------------------------------------------------
-def _submit(settings: Settings, client, scene_path: Path, priority: int, spp: int | None, client_token: str | None) -> dict:
+def _submit(settings: Settings, client, scene_path: Path, priority: int, spp: int | None, client_token: str | None, no_cache=False) -> dict:
     from .client import apply_overrides, load_scene_file, prepare_scene
 
     data = apply_overrides(load_scene_file(scene_path), spp)
     data = prepare_scene(data, scene_path.parent, client, settings.limits)
-    return client.submit(data, priority=priority, client_token=client_token)
+    return client.submit(data, priority=priority, client_token=client_token, no_cache=no_cache)
 
 
 def _watch(client, job_id: str, quiet: bool = False) -> dict:
@@ -190,11 +191,12 @@ def submit(
     spp: int | None = typer.Option(None, "--spp", min=1, help="override the samples per pixel"),
     client_token: str | None = typer.Option(None, "--client-token", help="idempotency key: resubmitting returns the same job"),
     wait: bool = typer.Option(False, "--wait", help="watch until the job ends"),
+    no_cache: bool = typer.Option(False, "--no-cache", help="render again even if you have a done job of this scene"),
 ):
     """Upload the scene's meshes and submit it; prints the job id."""
     settings = _settings(ctx)
     with _client(settings) as client:
-        res = _submit(settings, client, scene, priority, spp, client_token)
+        res = _submit(settings, client, scene, priority, spp, client_token, no_cache)
         out.print(res["id"])
         if wait:
             raise typer.Exit(_report_end(_watch(client, res["id"])))
@@ -398,7 +400,7 @@ def up(
 # -- render -----------------------------------------------------------------------------
 def _render_in_process(settings: Settings, scene_path: Path, data: dict, output: Path, preview: Path | None) -> None:
     from . import __version__
-    from .imaging.exr import frame_metadata, write_exr
+    from .imaging.exr import write_frame
     from .imaging.preview import write_png
     from .scene import tile_grid, validate_scene
 
@@ -418,7 +420,7 @@ def _render_in_process(settings: Settings, scene_path: Path, data: dict, output:
         image, seconds = render_frame(
             scene, AssetSource(base_dir=scene_path.parent), progress=lambda done, n: bar.update(task, completed=done, total=n)
         )
-    write_exr(output, image, frame_metadata(scene, seconds, __version__), half=scene.film.half)
+    write_frame(output, image, scene, seconds, __version__)  # with film.denoise, the denoised layer too
     if preview:
         write_png(preview, image)
     console.print(f"wrote {output} in {seconds:.2f} s")
@@ -480,6 +482,9 @@ def render(
         finally:
             farm.stop()
         raise typer.Exit(code)
+
+
+app.command(name="denoise")(denoise_command)  # clfarm denoise IN.exr -o OUT.exr (service/cli_denoise.py)
 
 
 def main() -> None:

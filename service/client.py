@@ -69,10 +69,12 @@ class FarmClient:
             "sha256"
         ]
 
-    def submit(self, scene: dict, priority: int = 50, client_token: str | None = None) -> dict:
+    def submit(self, scene: dict, priority: int = 50, client_token: str | None = None, no_cache: bool = False) -> dict:
         params: dict[str, Any] = {"priority": priority}
         if client_token:
             params["client_token"] = client_token
+        if no_cache:
+            params["no_cache"] = "true"
         return self._json("POST", "/v1/jobs", params=params, content=json.dumps(scene), headers={"content-type": "application/json"})
 
     def job(self, job_id: str, tiles: bool = True) -> dict:

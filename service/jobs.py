@@ -142,7 +142,14 @@ class SubmitResult(BaseModel):
     state: JobState = Field(description="the job's state now")
     tiles: int = Field(description="tiles the image is rendered in")
     photon_tasks: int = Field(default=0, description="photon tasks that run before the tiles (photon jobs)")
-    created: bool = Field(description="false when the client token named a job submitted before")
+    created: bool = Field(description="false when the client token or the render cache named a job submitted before")
+    cached: bool = Field(
+        default=False,
+        description=(
+            "true when the render cache answered: this user has a done job of the same scene, assets and renderer version,"
+            " and `id` is that job (its image is ready); submit with no_cache=true to render again"
+        ),
+    )
 
 
 class WorkerInfo(BaseModel):

@@ -8,7 +8,11 @@
    and counts on the parsed JSON before any model is built, then the models in
    strict mode;
 3. every asset it names is read as a worker would read it (`asset_checks`);
-4. the scene is stored, split into tasks and enqueued, under a lock that
+4. unless the submit opts out (``no_cache``), a done job of the same owner
+   with the same render key (scene, assets, renderer version: see
+   `service.render_cache`) is the answer: its id, ``cached: true``, and
+   nothing is stored or enqueued;
+5. the scene is stored, split into tasks and enqueued, under a lock that
    counts the client's jobs again, so one API process never lets a client past
    its limit; an idempotency key (``client_token``) that names an earlier job
    returns that job (or 409 when the scene or priority differ).
@@ -26,7 +30,9 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from . import render_cache
 from .asset_checks import AssetChecks
+from .imaging import denoise
 from .jobs import JobStage, JobState, SubmitResult
 from .protocol.queue import Queue, Stage
 from .scene import Scene, SceneError, tile_grid, validate_scene
@@ -48,7 +54,7 @@ class Refused(Exception):
 @dataclass
 class Submitted:
     result: SubmitResult
-    location: str | None  # the new job's URL; None when an idempotency key named an earlier job
+    location: str | None  # the new job's URL; None when an idempotency key or the render cache named an earlier job
 
 
 class Submission:
@@ -61,14 +67,27 @@ class Submission:
         self._owner_lock = threading.Lock()
 
     def submit(
-        self, body: bytes, priority: int, client_token: str | None, owner: str, may_use: Callable[[str], bool] | None = None
+        self,
+        body: bytes,
+        priority: int,
+        client_token: str | None,
+        owner: str,
+        may_use: Callable[[str], bool] | None = None,
+        no_cache: bool = False,
     ) -> Submitted:
         """Validate, store and enqueue; ``owner`` is whose job it is (and whose limit it counts against),
-        ``may_use(sha256)`` says whether the submitter may name that asset (None: any)."""
+        ``may_use(sha256)`` says whether the submitter may name that asset (None: any); ``no_cache``
+        renders again even when the owner has a done job of the same render key."""
         if not body.strip():
             raise Refused(422, "body: a scene (JSON) is required")
         self._check_queued_limit(owner)  # early: a client over its limit costs no validation
         scene = self.validate(body, may_use)
+        if not no_cache:
+            hit = render_cache.lookup(self.queue, self.storage, owner, render_cache.render_key(scene))
+            if hit is not None:
+                n_photon = hit.photon_counts.total if hit.photon_counts else 0
+                result = SubmitResult(id=hit.id, state=hit.state, tiles=hit.counts.total, photon_tasks=n_photon, created=False, cached=True)
+                return Submitted(result, None)
         tiles = tile_grid(scene.film)
         job_id = secrets.token_hex(6)
         self.storage.put_scene(job_id, scene.canonical_json())
@@ -111,6 +130,8 @@ class Submission:
         except SceneError as e:
             raise Refused(422, "the scene is invalid", e.messages) from None
         errors = self.assets.problems(scene, may_use)
+        if scene.film.denoise and not denoise.available():
+            errors.append(f"film.denoise: {denoise.DenoiserMissing()}")
         if errors:
             raise Refused(422, "the scene is invalid", errors)
         return scene

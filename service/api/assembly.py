@@ -7,6 +7,10 @@ assembler vanished. Tiles are added in index order so that the sums are
 those of an in-process render. A tile file that has gone missing sends that
 tile back to the queue instead of failing the job.
 
+A job that becomes done is recorded in its owner's render cache
+(`service.render_cache`), so that submitting the same scene again answers
+with it.
+
 The preview of a running job keeps one `FilmAccumulator` per job (a few jobs,
 least recently used) and adds only the tiles finished since the last look.
 """
@@ -18,9 +22,9 @@ import threading
 from collections import OrderedDict
 from concurrent.futures import ThreadPoolExecutor
 
-from .. import __version__
+from .. import __version__, render_cache
 from ..imaging.assemble import FilmAccumulator
-from ..imaging.exr import frame_metadata, write_exr
+from ..imaging.exr import write_frame
 from ..imaging.preview import png_bytes, write_png
 from ..protocol.queue import Queue
 from ..protocol.tile_result import TileResult
@@ -121,8 +125,10 @@ class Assembler:
             image = acc.image()
         started = job.running_at or job.created_at
         seconds = max(0.0, self.queue.now() - started)
-        write_exr(self.storage.image_path(job_id), image, frame_metadata(scene, seconds, __version__), half=scene.film.half)
-        self.queue.finish_assembly(job_id, seconds)
+        # With film.denoise the denoised layer is written with it (Open Image Denoise, in this thread).
+        write_frame(self.storage.image_path(job_id), image, scene, seconds, __version__)
+        if self.queue.finish_assembly(job_id, seconds):
+            render_cache.remember(self.queue, scene, job)  # the owner's next submit of this scene is answered with it
         # The stored preview comes after "done" (it is not the result): until it exists,
         # GET preview.png assembles one from the tiles, which are kept.
         write_png(self.storage.preview_path(job_id), image)

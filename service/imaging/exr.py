@@ -7,6 +7,12 @@ Metadata: ``clfarm:version``, ``clfarm:integrator``, ``clfarm:spp``,
 ``clfarm:filter``, ``clfarm:render_seconds``, ``clfarm:scene_sha256``, the
 standard ``worldToCamera`` and ``worldToNDC`` matrices, and
 ``clfarm:camera_to_world``.
+
+With ``film.denoise`` the frame also has ``denoised.R denoised.G
+denoised.B`` (Open Image Denoise's result, same type as R G B; the raw
+channels are kept as rendered) and the attribute ``clfarm:denoiser``:
+`write_frame` does both, for the farm's assembly and the in-process render
+alike (service/imaging/denoise.py).
 """
 
 from __future__ import annotations
@@ -44,18 +50,39 @@ def frame_metadata(scene, render_seconds: float, version: str) -> dict:
     }
 
 
-def write_exr(path: str | os.PathLike, image: Image, metadata: dict, half: bool = False) -> None:
-    """Write atomically: a temporary file in the same folder, then a rename."""
+def write_frame(path: str | os.PathLike, image: Image, scene, render_seconds: float, version: str) -> None:
+    """The job's final EXR as its scene asks for it: metadata, half floats, and the denoised layer."""
+    metadata = frame_metadata(scene, render_seconds, version)
+    denoised = None
+    if getattr(scene.film, "denoise", False):
+        from .denoise import denoise_image, denoiser_name
+
+        denoised = denoise_image(image)
+        metadata["clfarm:denoiser"] = denoiser_name()
+    write_exr(path, image, metadata, half=scene.film.half, denoised=denoised)
+
+
+def write_exr(path: str | os.PathLike, image: Image, metadata: dict, half: bool = False, denoised: np.ndarray | None = None) -> None:
+    """Write atomically: a temporary file in the same folder, then a rename.
+
+    `denoised` ((h, w, 3), optional) becomes the channels ``denoised.R/G/B``."""
     import OpenImageIO as oiio
 
     path = Path(path)
     h, w = image.depth.shape
-    channels = COLOR_CHANNELS + AOV_CHANNELS
-    px = np.concatenate([image.rgba, image.depth[..., None], image.normal, image.albedo], axis=-1).astype(np.float32)
+    channels: tuple[str, ...] = COLOR_CHANNELS + AOV_CHANNELS
+    layers = [image.rgba, image.depth[..., None], image.normal, image.albedo]
+    if denoised is not None:
+        from .denoise import DENOISED_CHANNELS
+
+        channels += DENOISED_CHANNELS
+        layers.append(denoised)
+    px = np.concatenate(layers, axis=-1).astype(np.float32)
     spec = oiio.ImageSpec(w, h, len(channels), oiio.FLOAT)
     spec.channelnames = channels
     if half:
-        spec.channelformats = tuple([oiio.HALF] * 4 + [oiio.FLOAT] * len(AOV_CHANNELS))
+        formats = [oiio.HALF] * 4 + [oiio.FLOAT] * len(AOV_CHANNELS) + ([oiio.HALF] * 3 if denoised is not None else [])
+        spec.channelformats = tuple(formats)
     spec.x, spec.y = image.x0, image.y0
     spec.full_x, spec.full_y = 0, 0
     spec.full_width, spec.full_height = image.full_width, image.full_height

@@ -101,6 +101,14 @@ class Film(ContractModel):
     filter: Filter = Field(default_factory=GaussianFilter, description="the pixel reconstruction filter (sizes in pixels)")
     crop: Crop | None = Field(default=None, description="render and store only this pixel rectangle (the EXR's data window)")
     half: bool = Field(default=False, description="store the EXR colour channels as half floats")
+    denoise: bool = Field(
+        default=False,
+        description=(
+            "also store the frame denoised by Intel Open Image Denoise (guided by the albedo and normal AOVs) as the EXR channels"
+            ' denoised.R/G/B; R G B A stay as rendered. Works best with filter {"type": "box"}: a wider filter spreads'
+            " each sample's noise over its neighbours, which the denoiser keeps as detail. Needs pyoidn where the frame is assembled"
+        ),
+    )
 
     @model_validator(mode="after")
     def _check_size(self, info: ValidationInfo) -> Film:

@@ -70,7 +70,7 @@ def _job_or_404(farm: Farm, job_id: str, tiles: bool = True, user: User | None =
     response_model=SubmitResult,
     openapi_extra=_SCENE_BODY,
     responses={
-        200: {"model": SubmitResult, "description": "the client token named a job submitted before"},
+        200: {"model": SubmitResult, "description": "the client token, or the render cache (`cached: true`), named a job submitted before"},
         **error_responses(401, 409, 413, 422, 429, 503),
     },
 )
@@ -85,6 +85,9 @@ async def submit_job(
         pattern="^[A-Za-z0-9._:-]+$",
         description="idempotency key: a retried submit with the same token returns the first job",
     ),
+    no_cache: bool = Query(
+        default=False, description="render even when the render cache has this user's done job of the same scene (see SubmitResult.cached)"
+    ),
     farm: Farm = Depends(get_farm),
     submission: Submission = Depends(get_submission),
     user: User = Depends(current_user),
@@ -95,7 +98,7 @@ async def submit_job(
     try:
         # A user names only assets they uploaded (another user's reads as unknown: see deps).
         may_use = lambda sha: may_use_asset(farm, user, sha)  # noqa: E731
-        done = await run_in_threadpool(submission.submit, body, priority, client_token, client_identity(request), may_use)
+        done = await run_in_threadpool(submission.submit, body, priority, client_token, client_identity(request), may_use, no_cache)
     except Refused as e:
         raise ApiError(e.status, e.detail, e.errors, e.headers) from None
     if done.location is None:
@@ -168,6 +171,7 @@ def delete_job(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User
         raise ApiError(404, f"job {job_id} not found")
     if status != "ok":
         raise ApiError(409, f"job {job_id} is {status}; delete it once it has been assembled")
+    farm.queue.forget_render(job_id)  # a deleted job is no render cache answer
     farm.storage.delete_job(job_id)
     farm.assembler.forget(job_id)
     return Response(status_code=204)

@@ -1,0 +1,38 @@
+"""``clfarm denoise IN.exr -o OUT.exr``: add the denoised layer to any clfarm frame EXR.
+
+The same Open Image Denoise pass that ``film.denoise`` runs at assembly
+(service/imaging/denoise.py), for a frame rendered without it: the output has
+every channel and attribute of the input plus ``denoised.R/G/B``; R G B A are
+copied as they are. ``-o`` may name the input itself (the write is atomic).
+`service.cli` registers the command; this module imports nothing of the CLI.
+
+Exit codes: 0 written; 2 the input is not a clfarm frame (or not readable), or
+pyoidn is not installed (the message says how to install it).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.console import Console
+
+console = Console(stderr=True)
+
+
+def denoise(
+    source: Path = typer.Argument(..., help="a clfarm frame EXR (R G B and, ideally, the albedo and N AOVs)"),
+    output: Path = typer.Option(..., "-o", "--output", help="the EXR to write (may be the input)"),
+):
+    """Denoise a frame EXR with Intel Open Image Denoise into extra channels denoised.R/G/B."""
+    from .imaging.denoise import DenoiserMissing, denoise_exr
+
+    if not source.is_file():
+        console.print(f"[red]{source}: no such file[/]", highlight=False)
+        raise typer.Exit(2)
+    try:
+        denoise_exr(source, output)
+    except (DenoiserMissing, ValueError) as e:
+        console.print(f"[red]{e}[/]", highlight=False)
+        raise typer.Exit(2) from None
+    console.print(f"wrote {output} (denoised.R/G/B added)")

@@ -1,0 +1,152 @@
+"""Denoising with Intel Open Image Denoise (service/imaging/denoise.py, ``film.denoise``).
+
+The claim that makes it worth having: the Cornell box at 16 spp, denoised, is
+closer to Mitsuba's 4096-spp render (tests/data/cornell-mitsuba.exr, see
+test_cornell_reference.py) than our own raw render at 64 spp. The 16-spp
+render uses the box filter, as OIDN asks (a wider filter correlates the
+noise of neighbouring pixels and the denoiser keeps it as detail; the
+film.denoise description says so); the 64-spp render is the scene as it is
+(the Gaussian filter Mitsuba used too). The RMSE leaves out the pixels
+within 3 px of the emitter (radiance 18 next to 0.1), whose error is the
+two filters' different reconstruction of that edge, not noise.
+
+Measured here (RMSE away from the emitter): raw 16 spp box 0.019, denoised
+0.003, raw 64 spp Gaussian 0.005.
+
+Also: the raw channels are written as they would be without denoising, the
+option round-trips through the contract, `clfarm denoise` adds the same
+layer to an EXR afterwards, and a farm job with film.denoise has it.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from service import __version__
+from service.imaging.exr import AOV_CHANNELS, COLOR_CHANNELS, frame_metadata, read_exr, write_exr, write_frame
+from service.scene import SceneError, validate_scene
+from tests.farm_fixtures import REPO, assert_same_image, farm_factory, render_in_process, tiny_scene
+from tests.scenes import cornell_path
+from tests.test_cornell_reference import read_reference
+from worker.render import render_frame
+
+pytest.importorskip("pyoidn", reason="Open Image Denoise (pyoidn, in the test extra) has wheels for x86-64 Linux and Windows only")
+
+DENOISED = ("denoised.R", "denoised.G", "denoised.B")
+
+
+def cornell(spp: int, **film) -> dict:
+    d = json.loads(cornell_path().read_text())
+    d["integrator"]["spp"] = spp
+    d["film"].update(film)
+    return d
+
+
+def rgb(ch: dict, names=("R", "G", "B")) -> np.ndarray:
+    return np.stack([ch[n] for n in names], axis=-1).astype(np.float64)
+
+
+def away_from_the_light(ref: np.ndarray) -> np.ndarray:
+    from scipy.ndimage import binary_dilation
+
+    lum = ref @ np.array([0.2126, 0.7152, 0.0722])
+    return ~binary_dilation(lum > 1.0, iterations=3)
+
+
+def rmse(a: np.ndarray, b: np.ndarray, where: np.ndarray) -> float:
+    return float(np.sqrt(np.mean((a - b)[where] ** 2)))
+
+
+@pytest.fixture(scope="module")
+def renders(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("denoise")
+    scene16 = validate_scene(cornell(16, filter={"type": "box"}, denoise=True))
+    image16, s = render_frame(scene16)
+    write_frame(tmp / "16-denoised.exr", image16, scene16, s, __version__)
+    write_exr(tmp / "16-raw.exr", image16, frame_metadata(scene16, s, __version__))
+    image64, _ = render_frame(validate_scene(cornell(64)))
+    return {"dir": tmp, "image16": image16, "raw64": image64.rgba[..., :3].astype(np.float64), "ref": read_reference()}
+
+
+def test_denoised_16_spp_is_closer_to_the_reference_than_raw_64_spp(renders):
+    ch, attrs = read_exr(renders["dir"] / "16-denoised.exr")
+    ref = renders["ref"]
+    where = away_from_the_light(ref)
+    assert where.mean() > 0.95, "the mask leaves out only the emitter's neighbourhood"
+    denoised, raw16 = rmse(rgb(ch, DENOISED), ref, where), rmse(rgb(ch), ref, where)
+    raw64 = rmse(renders["raw64"], ref, where)
+    assert denoised < raw64, f"denoised 16 spp RMSE {denoised:.5f} vs raw 64 spp {raw64:.5f}"
+    assert denoised < 0.5 * raw16, f"the denoiser removed too little: {raw16:.5f} -> {denoised:.5f}"
+    assert "Open Image Denoise" in attrs["clfarm:denoiser"]
+    # Over the whole frame the denoised image stays the same picture (the mean of every channel).
+    np.testing.assert_allclose(rgb(ch, DENOISED).mean(axis=(0, 1)), ref.mean(axis=(0, 1)), rtol=0.02)
+
+
+def test_the_raw_channels_are_kept_as_rendered(renders):
+    with_layer, _ = read_exr(renders["dir"] / "16-denoised.exr")
+    without, _ = read_exr(renders["dir"] / "16-raw.exr")
+    assert set(with_layer) == set(without) | set(DENOISED)
+    assert not set(DENOISED) & set(without)
+    for name in COLOR_CHANNELS + AOV_CHANNELS:
+        np.testing.assert_array_equal(with_layer[name], without[name], err_msg=name)
+    assert not np.allclose(rgb(with_layer, DENOISED), rgb(with_layer), atol=1e-3), "the layer differs from the raw image"
+
+
+def test_clfarm_denoise_adds_the_same_layer_to_an_exr(renders, tmp_path):
+    out = tmp_path / "out.exr"
+    run = subprocess.run(
+        [sys.executable, "-m", "service.cli", "denoise", str(renders["dir"] / "16-raw.exr"), "-o", str(out)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 0, run.stderr
+    ch, attrs = read_exr(out)
+    ref_ch, ref_attrs = read_exr(renders["dir"] / "16-raw.exr")
+    for name in COLOR_CHANNELS + AOV_CHANNELS:
+        np.testing.assert_array_equal(ch[name], ref_ch[name], err_msg=name)
+    assert attrs["clfarm:spp"] == ref_attrs["clfarm:spp"] == 16 and attrs["__window__"] == ref_attrs["__window__"]
+    at_assembly, _ = read_exr(renders["dir"] / "16-denoised.exr")
+    np.testing.assert_allclose(rgb(ch, DENOISED), rgb(at_assembly, DENOISED), atol=1e-5)
+    # Running it again on its own output replaces the layer rather than adding a second one.
+    again = subprocess.run([sys.executable, "-m", "service.cli", "denoise", str(out), "-o", str(out)], cwd=REPO, capture_output=True)
+    assert again.returncode == 0 and sorted(read_exr(out)[0]) == sorted(ch)
+
+
+def test_clfarm_denoise_refuses_a_file_that_is_not_a_frame(tmp_path):
+    bad = tmp_path / "scene.json"
+    bad.write_text("{}")
+    argv = [sys.executable, "-m", "service.cli", "denoise", str(bad), "-o", str(tmp_path / "o.exr")]
+    run = subprocess.run(argv, cwd=REPO, capture_output=True, text=True)
+    assert run.returncode == 2 and "scene.json" in run.stderr, run.stderr
+
+
+def test_the_option_round_trips_through_the_contract():
+    scene = validate_scene(cornell(4, denoise=True))
+    assert scene.film.denoise is True
+    again = validate_scene(scene.canonical_json())
+    assert again.film.denoise is True and again.sha256() == scene.sha256()
+    assert validate_scene(cornell(4)).film.denoise is False, "off unless asked for"
+    assert validate_scene(cornell(4)).sha256() != scene.sha256(), "a denoised job is another render (and another cache key)"
+    with pytest.raises(SceneError) as e:
+        validate_scene(cornell(4, denoise="yes"))
+    assert any(m.startswith("film.denoise") for m in e.value.messages), e.value.messages
+
+
+def test_a_farm_job_with_film_denoise_has_the_layer(farm_factory, tmp_path):
+    farm = farm_factory(workers=1)
+    scene = tiny_scene(width=32, height=32, tile=16, spp=8)
+    scene["film"]["filter"] = {"type": "box"}
+    scene["film"]["denoise"] = True
+    res = farm.client.submit(scene)
+    assert farm.wait_job(res["id"], timeout=180)["state"] == "done"
+    farm.client.fetch_image(res["id"], tmp_path / "farm.exr")
+    ch, attrs = read_exr(tmp_path / "farm.exr")
+    assert set(DENOISED) <= set(ch) and "Open Image Denoise" in attrs["clfarm:denoiser"]
+    assert_same_image(tmp_path / "farm.exr", render_in_process(scene))  # the raw channels, as rendered in process
