@@ -28,14 +28,19 @@ import numpy as np
 import pytest
 
 from service import __version__
+from service.imaging import denoise
 from service.imaging.exr import AOV_CHANNELS, COLOR_CHANNELS, frame_metadata, read_exr, write_exr, write_frame
 from service.scene import SceneError, validate_scene
+from service.settings import Settings
+from service.storage import Storage
+from service.submission import Refused, Submission
 from tests.farm_fixtures import REPO, assert_same_image, farm_factory, render_in_process, tiny_scene
 from tests.scenes import cornell_path
 from tests.test_cornell_reference import read_reference
 from worker.render import render_frame
 
-pytest.importorskip("pyoidn", reason="Open Image Denoise (pyoidn, in the test extra) has wheels for x86-64 Linux and Windows only")
+# pyoidn is in the test extra where it has wheels (x86-64 Linux and Windows); elsewhere only the refusal test runs.
+needs_oidn = pytest.mark.skipif(not denoise.available(), reason="Open Image Denoise (pyoidn) is not installed here")
 
 DENOISED = ("denoised.R", "denoised.G", "denoised.B")
 
@@ -73,6 +78,7 @@ def renders(tmp_path_factory):
     return {"dir": tmp, "image16": image16, "raw64": image64.rgba[..., :3].astype(np.float64), "ref": read_reference()}
 
 
+@needs_oidn
 def test_denoised_16_spp_is_closer_to_the_reference_than_raw_64_spp(renders):
     ch, attrs = read_exr(renders["dir"] / "16-denoised.exr")
     ref = renders["ref"]
@@ -87,6 +93,7 @@ def test_denoised_16_spp_is_closer_to_the_reference_than_raw_64_spp(renders):
     np.testing.assert_allclose(rgb(ch, DENOISED).mean(axis=(0, 1)), ref.mean(axis=(0, 1)), rtol=0.02)
 
 
+@needs_oidn
 def test_the_raw_channels_are_kept_as_rendered(renders):
     with_layer, _ = read_exr(renders["dir"] / "16-denoised.exr")
     without, _ = read_exr(renders["dir"] / "16-raw.exr")
@@ -97,6 +104,7 @@ def test_the_raw_channels_are_kept_as_rendered(renders):
     assert not np.allclose(rgb(with_layer, DENOISED), rgb(with_layer), atol=1e-3), "the layer differs from the raw image"
 
 
+@needs_oidn
 def test_clfarm_denoise_adds_the_same_layer_to_an_exr(renders, tmp_path):
     out = tmp_path / "out.exr"
     run = subprocess.run(
@@ -119,12 +127,22 @@ def test_clfarm_denoise_adds_the_same_layer_to_an_exr(renders, tmp_path):
     assert again.returncode == 0 and sorted(read_exr(out)[0]) == sorted(ch)
 
 
+@needs_oidn
 def test_clfarm_denoise_refuses_a_file_that_is_not_a_frame(tmp_path):
     bad = tmp_path / "scene.json"
     bad.write_text("{}")
     argv = [sys.executable, "-m", "service.cli", "denoise", str(bad), "-o", str(tmp_path / "o.exr")]
     run = subprocess.run(argv, cwd=REPO, capture_output=True, text=True)
     assert run.returncode == 2 and "scene.json" in run.stderr, run.stderr
+
+
+def test_a_farm_without_the_denoiser_refuses_film_denoise_naming_it(tmp_path, monkeypatch):
+    monkeypatch.setattr(denoise, "available", lambda: False)
+    submission = Submission(Settings(data=tmp_path), queue=None, storage=Storage(tmp_path))  # validation needs no queue
+    with pytest.raises(Refused) as e:
+        submission.validate(json.dumps(cornell(4, denoise=True)).encode())
+    assert e.value.status == 422 and any(m.startswith("film.denoise: ") and "pip install pyoidn" in m for m in e.value.errors or [])
+    submission.validate(json.dumps(cornell(4)).encode())  # without the option the scene is fine
 
 
 def test_the_option_round_trips_through_the_contract():
@@ -139,6 +157,7 @@ def test_the_option_round_trips_through_the_contract():
     assert any(m.startswith("film.denoise") for m in e.value.messages), e.value.messages
 
 
+@needs_oidn
 def test_a_farm_job_with_film_denoise_has_the_layer(farm_factory, tmp_path):
     farm = farm_factory(workers=1)
     scene = tiny_scene(width=32, height=32, tile=16, spp=8)
