@@ -107,56 +107,98 @@ def tile_exrs(d: dict) -> list[bytes]:
 
 
 # -- the simulated workers (in driver processes) --------------------------------------------------
-def _drive(redis_url: str, urls: list[str], worker_ids: list[int], tiles_file: str, job: str, deadline: float, conn) -> None:
+def _drive(redis_url: str, urls: list[str], worker_ids: list[int], tiles_file: str, job: str, conn) -> None:
+    """Run simulated workers; the start-up (imports, connections) stays outside the measured window.
+
+    Protocol with the parent: send "ready" once every worker is connected; receive the deadline;
+    run; send (tiles, errors, CPU seconds, end time); receive "bye"; deregister the workers."""
     from service.protocol.queue import Queue, connect
 
     exrs = pickle.loads(Path(tiles_file).read_bytes())
     done, errors = [0], []
     lock = threading.Lock()
-    stop = threading.Event()
+    go = threading.Event()
+    deadline = [0.0]
+    # A Redis connection and an HTTP client of its own for each worker, as each worker machine has.
+    clients = {i: (Queue(connect(redis_url)), httpx.Client(base_url=urls[i % len(urls)], timeout=60)) for i in worker_ids}
+    for queue, http in clients.values():
+        queue.ping()
+        http.get("/healthz")
 
     def worker(i: int) -> None:
         wid = f"sim-{job}-{i}"
-        url = urls[i % len(urls)]
-        queue = Queue(connect(redis_url))  # a connection of its own, as each worker machine has
+        queue, http = clients[i]
         beat = 0.0
-        with httpx.Client(base_url=url, timeout=60) as http:
-            while not stop.is_set() and time.time() < deadline:
-                now = time.monotonic()
-                if now - beat > 1.0:
-                    queue.heartbeat(wid, {"host": "bench", "device": "simulated", "job": job})
-                    beat = now
-                task, doorbell = queue.claim(wid)
-                if task is None:
-                    if job and queue.r.hget(f"clfarm:job:{job}", "state") not in ("queued", "running"):
-                        return
-                    # A real idle worker waits min(2 s, lease / 2) on the doorbell between claims.
-                    queue.wait_for_work(doorbell, 0.2 if job else 2.0)
-                    continue
-                queue.renew(wid, task)
-                r = http.put(
-                    f"/v1/jobs/{task.job}/tiles/{task.tile}.exr",
-                    params={"fence": task.fence, "worker": wid},
-                    content=exrs[task.tile],
-                    headers={"content-type": "image/x-exr"},
-                )
-                with lock:
-                    if r.status_code == 200:
-                        done[0] += 1
-                    else:
-                        errors.append(f"{r.status_code} {r.text[:200]}")
-        queue.deregister(wid)
-        queue.r.close()
+        go.wait()
+        while time.time() < deadline[0]:
+            now = time.monotonic()
+            if now - beat > 1.0:
+                queue.heartbeat(wid, {"host": "bench", "device": "simulated", "job": job})
+                beat = now
+            task, doorbell = queue.claim(wid)
+            if task is None:
+                if job and queue.r.hget(f"clfarm:job:{job}", "state") not in ("queued", "running"):
+                    return
+                # A real idle worker waits min(2 s, lease / 2) on the doorbell between claims.
+                queue.wait_for_work(doorbell, min(2.0, max(0.05, deadline[0] - time.time())) if not job else 0.2)
+                continue
+            queue.renew(wid, task)
+            r = http.put(
+                f"/v1/jobs/{task.job}/tiles/{task.tile}.exr",
+                params={"fence": task.fence, "worker": wid},
+                content=exrs[task.tile],
+                headers={"content-type": "image/x-exr"},
+            )
+            with lock:
+                if r.status_code == 200:
+                    done[0] += 1
+                else:
+                    errors.append(f"{r.status_code} {r.text[:200]}")
 
-    cpu0 = time.process_time()
     threads = [threading.Thread(target=worker, args=(i,), daemon=True) for i in worker_ids]
     for t in threads:
         t.start()
+    conn.send("ready")
+    deadline[0] = conn.recv()
+    cpu0 = time.process_time()
+    go.set()
     for t in threads:
-        t.join(max(0.0, deadline - time.time()) + 30)
-    stop.set()
-    conn.send((done[0], errors[:5], time.process_time() - cpu0))
-    conn.close()
+        t.join(max(0.0, deadline[0] - time.time()) + 30)
+    conn.send((done[0], errors[:5], time.process_time() - cpu0, time.time()))
+    conn.recv()
+    for i, (queue, http) in clients.items():
+        queue.deregister(f"sim-{job}-{i}")
+        queue.r.close()
+        http.close()
+
+
+def _run_drivers(farm, worker_ids: list[int], n_procs: int, tiles_file: Path, job: str, seconds: float, measure) -> tuple[list, float]:
+    """Start the driver processes, wait until they are ready, run ``measure`` around the window.
+
+    ``measure()`` is called at the start and returns a function called at the end; returns the
+    drivers' results and the window's length (until the last driver stopped)."""
+    ctx = mp.get_context("spawn")
+    procs, pipes = [], []
+    for k in range(min(n_procs, len(worker_ids))):
+        a, b = ctx.Pipe()
+        p = ctx.Process(target=_drive, args=(farm.redis_url, farm.urls, worker_ids[k::n_procs], str(tiles_file), job, b), daemon=True)
+        p.start()
+        procs.append(p)
+        pipes.append(a)
+    for a in pipes:
+        assert a.recv() == "ready"
+    finish = measure()
+    t0 = time.time()
+    for a in pipes:
+        a.send(t0 + seconds)
+    results = [a.recv() for a in pipes]
+    wall = max(r[3] for r in results) - t0
+    finish()
+    for a in pipes:
+        a.send("bye")
+    for p in procs:
+        p.join(30)
+    return results, wall
 
 
 # -- one level ----------------------------------------------------------------------------------
@@ -169,59 +211,72 @@ def redis_cpu(r) -> float:
     return float(info["used_cpu_user"]) + float(info["used_cpu_sys"])
 
 
-def run_level(farm, api_pids: list[int], urls: list[str], n_workers: int, n_procs: int, tiles: int, seconds: float, tmp: Path) -> dict:
+def run_level(farm, api_pids: list[int], n_workers: int, n_procs: int, tiles: int, seconds: float, tmp: Path) -> dict:
     from service.client import FarmClient
 
     d = scene(tiles)
-    tiles_file = tmp / "tiles.pickle"
+    tiles_file = tmp / f"tiles-{tiles}.pickle"
     if not tiles_file.exists():
         tiles_file.write_bytes(pickle.dumps(tile_exrs(d)))
-    with FarmClient(urls[0]) as client:
-        job = client.submit(d, client_token=None, no_cache=True)["id"]
+    with FarmClient(farm.urls[0]) as client:
+        job = client.submit(d, no_cache=True)["id"]
     r = farm.queue_redis
-    ops0, rcpu0, api0 = commandstats(r), redis_cpu(r), sum(cpu_seconds(p) for p in api_pids)
-    t0 = time.time()
-    deadline = t0 + seconds
-    ctx = mp.get_context("spawn")
-    procs, pipes = [], []
-    for k in range(min(n_procs, n_workers)):
-        ours = list(range(k, n_workers, n_procs))
-        a, b = ctx.Pipe(duplex=False)
-        p = ctx.Process(target=_drive, args=(farm.redis_url, urls, ours, str(tiles_file), job, deadline, b), daemon=True)
-        p.start()
-        procs.append(p)
-        pipes.append(a)
-    results = [a.recv() for a in pipes]
-    wall = time.time() - t0
-    for p in procs:
-        p.join(10)
-    ops1, rcpu1, api1 = commandstats(r), redis_cpu(r), sum(cpu_seconds(p) for p in api_pids)
+    at: dict = {}
+
+    def measure():
+        at.update(ops0=commandstats(r), rcpu0=redis_cpu(r), api0=sum(cpu_seconds(p) for p in api_pids))
+
+        def finish():
+            at.update(ops1=commandstats(r), rcpu1=redis_cpu(r), api1=sum(cpu_seconds(p) for p in api_pids))
+
+        return finish
+
+    results, wall = _run_drivers(farm, list(range(n_workers)), n_procs, tiles_file, job, seconds, measure)
     state = r.hget(f"clfarm:job:{job}", "state")
     if state in ("queued", "running"):
-        with FarmClient(urls[0]) as client:
+        with FarmClient(farm.urls[0]) as client:
             client.cancel(job)
     n = sum(x[0] for x in results)
-    errors = [e for x in results for e in x[1]]
     per = max(n, 1)
-    deltas = {k: ops1.get(k, 0) - ops0.get(k, 0) for k in ops1}
-    deltas = {k: v for k, v in deltas.items() if v > 0 and k not in ("info",)}
+    ops0, ops1 = at["ops0"], at["ops1"]
+    deltas = {k: v - ops0.get(k, 0) for k, v in ops1.items() if k != "info"}
+    deltas = {k: v for k, v in deltas.items() if v > 0}
     top = sorted(deltas.items(), key=lambda kv: -kv[1])[:4]
     return {
-        "workers": n_workers,
-        "apis": len(urls),
         "tiles": n,
         "job_state": state,
         "seconds": wall,
         "tiles_per_s": n / wall,
-        "api_cpu_ms": 1000 * (api1 - api0) / per,
-        "api_cpu_util": (api1 - api0) / wall,
+        "api_cpu_ms": 1000 * (at["api1"] - at["api0"]) / per,
+        "api_cpu_util": (at["api1"] - at["api0"]) / wall,
         "redis_ops": sum(deltas.values()) / per,
         "redis_scripts": (deltas.get("evalsha", 0) + deltas.get("eval", 0)) / per,
         "redis_top": ", ".join(f"{k} {v / per:.1f}" for k, v in top),
-        "redis_cpu_ms": 1000 * (rcpu1 - rcpu0) / per,
+        "redis_cpu_ms": 1000 * (at["rcpu1"] - at["rcpu0"]) / per,
         "driver_cpu_ms": 1000 * sum(x[2] for x in results) / per,
-        "errors": errors,
+        "errors": [e for x in results for e in x[1]],
     }
+
+
+def idle_cost(farm, n_workers: int, n_procs: int, seconds: float, tmp: Path) -> str:
+    """What idle workers cost Redis: heartbeats, claims that find nothing, doorbell waits."""
+    tiles_file = tmp / "none.pickle"
+    tiles_file.write_bytes(pickle.dumps([]))
+    r = farm.queue_redis
+    at: dict = {}
+
+    def measure():
+        at.update(ops0=commandstats(r), cpu0=redis_cpu(r))
+        return lambda: at.update(ops1=commandstats(r), cpu1=redis_cpu(r))
+
+    _, wall = _run_drivers(farm, list(range(n_workers)), n_procs, tiles_file, "", seconds, measure)
+    ops = sum(v - at["ops0"].get(k, 0) for k, v in at["ops1"].items() if k != "info")
+    scripts = at["ops1"].get("evalsha", 0) - at["ops0"].get("evalsha", 0)
+    ws = n_workers * wall
+    return (
+        f"{n_workers} idle workers for {wall:.1f} s: per worker-second Redis ran {scripts / ws:.2f} scripts,"
+        f" {ops / ws:.1f} commands, {1000 * (at['cpu1'] - at['cpu0']) / ws:.3f} ms CPU"
+    )
 
 
 def breakdown(tiles: int, tmp: Path) -> str:
@@ -252,33 +307,6 @@ def breakdown(tiles: int, tmp: Path) -> str:
     acc.image()
     steps["divide the film out once the job is done"] = time.process_time() - t0
     return "; ".join(f"{k} {1000 * v / len(exrs):.3f}" for k, v in steps.items())
-
-
-def idle_cost(farm, n_workers: int, n_procs: int, seconds: float, tmp: Path) -> str:
-    """What idle workers cost Redis: heartbeats, claims that find nothing, doorbell waits."""
-    tiles_file = tmp / "none.pickle"
-    tiles_file.write_bytes(pickle.dumps([]))
-    r = farm.queue_redis
-    ops0, cpu0 = commandstats(r), redis_cpu(r)
-    t0 = time.time()
-    ctx = mp.get_context("spawn")
-    procs, pipes = [], []
-    for k in range(n_procs):
-        a, b = ctx.Pipe(duplex=False)
-        ours = list(range(k, n_workers, n_procs))
-        p = ctx.Process(target=_drive, args=(farm.redis_url, farm.urls, ours, str(tiles_file), "", t0 + seconds, b))
-        p.start()
-        procs.append(p)
-        pipes.append(a)
-    for a in pipes:
-        a.recv()
-    for p in procs:
-        p.join(10)
-    wall = time.time() - t0
-    ops = sum(v - ops0.get(k, 0) for k, v in commandstats(r).items() if k != "info")
-    cpu = redis_cpu(r) - cpu0
-    ws = n_workers * wall
-    return f"{n_workers} idle workers for {wall:.1f} s: Redis {ops / ws:.1f} ops and {1000 * cpu / ws:.3f} ms CPU per worker-second"
 
 
 class Farm:
@@ -348,12 +376,11 @@ def main() -> None:
             pids = [p.pid for p in farm.procs]
             try:
                 # Warm-up: the API's first upload imports OpenImageIO, the first assembly builds its pools.
-                run_level(farm, pids, farm.urls, 2, 1, 16, args.seconds, Path(tmp))
-                (Path(tmp) / "tiles.pickle").unlink()
+                run_level(farm, pids, 2, 1, 16, args.seconds, Path(tmp))
                 if apis == args.apis[0]:
                     print(idle_cost(farm, max(args.workers), args.procs, args.seconds, Path(tmp)), flush=True)
                 for n in args.workers:
-                    res = run_level(farm, pids, farm.urls, n, args.procs, args.tiles, args.seconds, Path(tmp))
+                    res = run_level(farm, pids, n, args.procs, args.tiles, args.seconds, Path(tmp))
                     row = (
                         f"| {apis} | {n} | {res['tiles_per_s']:.0f} | {res['api_cpu_ms']:.2f} | {100 * res['api_cpu_util']:.0f} %"
                         f" | {res['redis_ops']:.1f} | {res['redis_scripts']:.1f} | {res['redis_cpu_ms']:.2f}"
