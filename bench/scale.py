@@ -1,6 +1,6 @@
 """How far one Redis and one or two API instances carry a farm: simulated workers, 1 to 256.
 
-``python -m bench.scale [--workers 1 4 16 64 256] [--apis 1 2] [--tiles 1024] [--seconds 12] [--procs 2]``
+``python -m bench.scale [--workers 1 4 16 64 256] [--apis 1 2] [--tiles 1024] [--seconds 12] [--procs 2] [--tile-size 16]``
 
 A real Redis (the private one `clfarm up` starts, on a unix socket) and the
 real API (``python -m service.cli serve`` on 127.0.0.1; with ``--apis 2`` a
@@ -15,7 +15,7 @@ API parses, checks, stores and completes it (and assembles the frame after
 the last tile) exactly as it would a rendered one. An idle simulated worker
 waits on the doorbell as a real one does. Worker *i* talks to API *i mod N*.
 
-Each level is one job of ``--tiles`` tiles (16×16, box filter: no margin)
+Each level is one job of ``--tiles`` tiles (16×16 unless ``--tile-size``; box filter: no margin)
 and runs until the job is done or ``--seconds`` have passed. Printed per
 level:
 
@@ -66,13 +66,16 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / TICKS
 
 
+TILE = 16  # --tile-size
+
+
 def scene(tiles: int) -> dict:
-    """A film of about ``tiles`` 16x16 tiles (box filter: each tile's region is the tile)."""
+    """A film of about ``tiles`` TILE x TILE tiles (box filter: each tile's region is the tile)."""
     side = max(1, round(tiles**0.5))
     return {
         "name": f"scale {side * side} tiles",
         "camera": {"eye": [0, 0, 3], "target": [0, 0, 0], "fov": 40},
-        "film": {"width": 16 * side, "height": 16 * side, "tile_size": 16, "filter": {"type": "box", "radius": 0.5}},
+        "film": {"width": TILE * side, "height": TILE * side, "tile_size": TILE, "filter": {"type": "box", "radius": 0.5}},
         "integrator": {"type": "path", "spp": 4, "max_depth": 2, "seed": 0},
         "shapes": [{"type": "sphere", "center": [0, 0, 0], "radius": 1}],
         "lights": [{"type": "environment", "radiance": [1, 1, 1]}],
@@ -360,10 +363,14 @@ def main() -> None:
     ap.add_argument("--tiles", type=int, default=1024, help="tiles per level's job")
     ap.add_argument("--seconds", type=float, default=12.0, help="longest run of one level")
     ap.add_argument("--procs", type=int, default=2, help="driver processes the simulated workers' threads are spread over")
+    ap.add_argument("--tile-size", type=int, default=16, help="tile edge in pixels (the API's per-tile work grows with the bytes)")
     args = ap.parse_args()
+    global TILE
+    TILE = args.tile_size
     print(
         f"bench.scale: {os.cpu_count()} CPUs here, load average {os.getloadavg()[0]:.1f}; "
-        f"tiles of 16x16 px, {args.tiles} per job, at most {args.seconds:.0f} s a level"
+        f"tiles of {TILE}x{TILE} px ({len(tile_exrs(scene(1))[0]) / 1024:.0f} KiB as EXR), {args.tiles} per job,"
+        f" at most {args.seconds:.0f} s a level"
     )
     header = (
         "| APIs | workers | tiles/s | API CPU ms/tile | API CPU use | Redis ops/tile | of which EVALSHA | Redis CPU ms/tile"
