@@ -2236,13 +2236,92 @@ components:
           - type: number
           title: Up
           type: array
+        type:
+          default: perspective
+          description: '`perspective` (a pinhole), `thin_lens` (depth of field) or `orthographic` (parallel rays)'
+          enum:
+          - perspective
+          - thin_lens
+          - orthographic
+          title: Type
+          type: string
         fov:
-          description: vertical field of view in degrees, from the top to the bottom edge of the film; the horizontal one
-            follows from width / height
-          exclusiveMaximum: 180.0
-          exclusiveMinimum: 0.0
+          anyOf:
+          - exclusiveMaximum: 180.0
+            exclusiveMinimum: 0.0
+            type: number
+          - type: 'null'
+          default: null
+          description: 'field of view in degrees along `fov_axis` (by default vertical: from the top to the bottom edge of
+            the film; the horizontal one follows from width / height); required by perspective and thin_lens, not taken by
+            orthographic'
           title: Fov
-          type: number
+        fov_axis:
+          default: y
+          description: 'the film axis `fov` spans: x (width), y (height), diagonal, or the smaller / larger of width and height'
+          enum:
+          - x
+          - y
+          - diagonal
+          - smaller
+          - larger
+          title: Fov Axis
+          type: string
+        aperture_radius:
+          anyOf:
+          - maximum: 1000000.0
+            minimum: 0.0
+            type: number
+          - type: 'null'
+          default: null
+          description: 'thin_lens: the lens radius in world units (0: a pinhole)'
+          title: Aperture Radius
+        focus_distance:
+          anyOf:
+          - exclusiveMinimum: 0.0
+            type: number
+          - type: 'null'
+          default: null
+          description: 'thin_lens: distance in world units from the lens, along the viewing direction, of the plane in focus;
+            give this or `focus_on`'
+          title: Focus Distance
+        focus_on:
+          anyOf:
+          - maxItems: 3
+            minItems: 3
+            prefixItems:
+            - type: number
+            - type: number
+            - type: number
+            type: array
+          - type: 'null'
+          default: null
+          description: 'thin_lens: a point (world units) to focus on: the plane in focus passes through it'
+          title: Focus On
+        film_width:
+          anyOf:
+          - exclusiveMinimum: 0.0
+            type: number
+          - type: 'null'
+          default: null
+          description: 'orthographic: the film''s width in world units (the height follows from the aspect)'
+          title: Film Width
+        film_height:
+          anyOf:
+          - exclusiveMinimum: 0.0
+            type: number
+          - type: 'null'
+          default: null
+          description: 'orthographic: the film''s height in world units (the width follows from the aspect)'
+          title: Film Height
+        scale:
+          anyOf:
+          - exclusiveMinimum: 0.0
+            type: number
+          - type: 'null'
+          default: null
+          description: 'orthographic: Mitsuba''s to_world scale s: the film is 2·s world units wide'
+          title: Scale
         near:
           default: 0.001
           description: near clip distance (world units) of the EXR's `worldToNDC` matrix only; rays are not clipped
@@ -2258,7 +2337,6 @@ components:
       required:
       - eye
       - target
-      - fov
       title: Camera
       type: object
     CheckerTexture:
@@ -2539,6 +2617,48 @@ components:
           type: boolean
       title: Diffuse
       type: object
+    DirectionalLight:
+      additionalProperties: false
+      properties:
+        type:
+          const: directional
+          default: directional
+          description: '`directional`: light from far away (the sun)'
+          title: Type
+          type: string
+        direction:
+          description: the direction the light travels (from the sun toward the scene; any length)
+          maxItems: 3
+          minItems: 3
+          prefixItems:
+          - type: number
+          - type: number
+          - type: number
+          title: Direction
+          type: array
+        irradiance:
+          description: 'irradiance in W·m⁻², linear RGB, on a plane facing the light: E·cos θ on one θ away'
+          maxItems: 3
+          minItems: 3
+          prefixItems:
+          - type: number
+          - type: number
+          - type: number
+          title: Irradiance
+          type: array
+        angular_radius:
+          default: 0.0
+          description: 'half-angle in degrees of the disk of directions the light comes from (the sun''s is about 0.27): soft
+            shadows; 0 is a single direction (hard shadows)'
+          maximum: 45.0
+          minimum: 0.0
+          title: Angular Radius
+          type: number
+      required:
+      - direction
+      - irradiance
+      title: DirectionalLight
+      type: object
     EnvironmentLight:
       additionalProperties: false
       properties:
@@ -2549,18 +2669,68 @@ components:
           title: Type
           type: string
         radiance:
+          anyOf:
+          - maxItems: 3
+            minItems: 3
+            prefixItems:
+            - type: number
+            - type: number
+            - type: number
+            type: array
+          - type: 'null'
+          default: null
           description: constant radiance in W·sr⁻¹·m⁻², linear RGB, arriving from every direction (seen by every ray that
-            leaves the scene)
-          maxItems: 3
-          minItems: 3
-          prefixItems:
-          - type: number
-          - type: number
-          - type: number
+            leaves the scene); give this or an image (`file` or `asset`)
           title: Radiance
-          type: array
-      required:
-      - radiance
+        file:
+          anyOf:
+          - maxLength: 4096
+            type: string
+          - type: 'null'
+          default: null
+          description: equirectangular HDR image (OpenEXR or Radiance .hdr) of linear-RGB radiance in W·sr⁻¹·m⁻², relative
+            to the scene file
+          title: File
+        asset:
+          anyOf:
+          - type: string
+          - type: 'null'
+          default: null
+          description: sha256 of an uploaded equirectangular HDR image asset
+          title: Asset
+        format:
+          anyOf:
+          - enum:
+            - exr
+            - hdr
+            type: string
+          - type: 'null'
+          default: null
+          description: file format of `file` or `asset` (from the file name when omitted)
+          title: Format
+        scale:
+          default: 1.0
+          description: factor on the image's radiance (dimensionless)
+          exclusiveMinimum: 0.0
+          maximum: 1000000000.0
+          title: Scale
+          type: number
+        rotation:
+          anyOf:
+          - items:
+              oneOf:
+              - $ref: '#/components/schemas/Translate'
+              - $ref: '#/components/schemas/Scale'
+              - $ref: '#/components/schemas/RotateX'
+              - $ref: '#/components/schemas/RotateY'
+              - $ref: '#/components/schemas/RotateZ'
+              - $ref: '#/components/schemas/Matrix'
+            type: array
+          - type: 'null'
+          default: null
+          description: 'turns the map in the world: transform steps (rotate_x / rotate_y / rotate_z in degrees, or a matrix)
+            that compose to a rotation; by default +Y is up and the image''s left edge looks along −Z'
+          title: Rotation
       title: EnvironmentLight
       type: object
     Film:
@@ -3519,6 +3689,83 @@ components:
           type: number
       title: Sphere
       type: object
+    SpotLight:
+      additionalProperties: false
+      properties:
+        type:
+          const: spot
+          default: spot
+          description: '`spot`: a point source shining into a cone'
+          title: Type
+          type: string
+        position:
+          description: position in world space (world units)
+          maxItems: 3
+          minItems: 3
+          prefixItems:
+          - type: number
+          - type: number
+          - type: number
+          title: Position
+          type: array
+        direction:
+          anyOf:
+          - maxItems: 3
+            minItems: 3
+            prefixItems:
+            - type: number
+            - type: number
+            - type: number
+            type: array
+          - type: 'null'
+          default: null
+          description: the cone's axis (any length); give this or `target`
+          title: Direction
+        target:
+          anyOf:
+          - maxItems: 3
+            minItems: 3
+            prefixItems:
+            - type: number
+            - type: number
+            - type: number
+            type: array
+          - type: 'null'
+          default: null
+          description: a point on the cone's axis (world units); give this or `direction`
+          title: Target
+        intensity:
+          description: 'radiant intensity on the axis in W·sr⁻¹, linear RGB: irradiance I·falloff(θ)·cos α / d² at distance
+            d'
+          maxItems: 3
+          minItems: 3
+          prefixItems:
+          - type: number
+          - type: number
+          - type: number
+          title: Intensity
+          type: array
+        cutoff_angle:
+          default: 20.0
+          description: degrees between the axis and the cone's edge, where the light falls to 0 (Mitsuba's)
+          exclusiveMinimum: 0.0
+          maximum: 90.0
+          title: Cutoff Angle
+          type: number
+        beam_width:
+          anyOf:
+          - exclusiveMinimum: 0.0
+            type: number
+          - type: 'null'
+          default: null
+          description: degrees off the axis within which the intensity is full, then falling linearly in angle to 0 at `cutoff_angle`
+            (Mitsuba's; default ¾ of `cutoff_angle`); at most `cutoff_angle`
+          title: Beam Width
+      required:
+      - position
+      - intensity
+      title: SpotLight
+      type: object
     TentFilter:
       additionalProperties: false
       properties:
@@ -3754,7 +4001,7 @@ components:
           type: string
         camera:
           $ref: '#/components/schemas/Camera'
-          description: 'the pinhole camera: its position, where it looks, its vertical field of view'
+          description: 'the camera: its position, where it looks, and its projection (perspective, thin_lens or orthographic)'
         film:
           $ref: '#/components/schemas/Film'
           description: 'the image: its size in pixels, its tiles, the reconstruction filter, a crop, the EXR precision'
@@ -3812,15 +4059,19 @@ components:
           title: Shapes
           type: array
         lights:
-          description: 'lights that are not shapes: point lights and at most one environment light'
+          description: 'lights that are not shapes: point, spot and directional lights and at most one environment light'
           items:
             discriminator:
               mapping:
+                directional: '#/components/schemas/DirectionalLight'
                 environment: '#/components/schemas/EnvironmentLight'
                 point: '#/components/schemas/PointLight'
+                spot: '#/components/schemas/SpotLight'
               propertyName: type
             oneOf:
             - $ref: '#/components/schemas/PointLight'
+            - $ref: '#/components/schemas/SpotLight'
+            - $ref: '#/components/schemas/DirectionalLight'
             - $ref: '#/components/schemas/EnvironmentLight'
           title: Lights
           type: array

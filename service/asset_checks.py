@@ -64,7 +64,8 @@ class AssetChecks:
                 "volume.file: a farm scene names volume grids by asset sha256; upload the file (clfarm submit does) and set asset"
             )
         errors += [
-            f"{where}.file: a farm scene names texture images by asset sha256; upload the file (clfarm submit does) and set asset"
+            f"{where}.file: a farm scene names {'environment' if where.startswith('lights') else 'texture'} images by asset sha256; "
+            "upload the file (clfarm submit does) and set asset"
             for where, _, _ in scene.texture_file_refs()
         ]
         triangles = scene.inline_triangle_count()
@@ -89,6 +90,13 @@ class AssetChecks:
                 if fact and (texture.asset, texture.colorspace) not in counted:  # decoded once per image, as workers do
                     counted.add((texture.asset, texture.colorspace))
                     texels += fact.count
+        for where, _, light in scene.environment_images():  # decoded as HDR radiance: any float values
+            if light.asset:
+                image_format = light.format or "exr"
+                fact = self._fact(
+                    f"{where}.asset", light.asset, ("image", image_format), errors, partial(self._image, fmt=image_format), may_use
+                )
+                texels += fact.count if fact else 0
         limit = self.limits.max_triangles
         if triangles > limit and not errors:
             errors.append(f"shapes: {triangles} triangles exceed the limit max_triangles={limit}")

@@ -278,6 +278,7 @@ def prepare_scene(data: dict, base_dir: Path, client: FarmClient, limits: Limits
         shape["asset"] = client.upload_asset(blob)
         shape["format"] = scene.shapes[i].format
     formats = {w: getattr(t, "format", None) for w, _, t in scene.textures()}  # image textures have one
+    formats.update({w: x.format for w, _, x in scene.environment_images()})
     for where, keys, name in scene.texture_file_refs():
         blob = _read_named_file(base_dir, name, f"{where}.file", allow_outside)
         texture = data

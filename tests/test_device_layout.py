@@ -229,7 +229,12 @@ def _record_scene():
                 {"type": "sphere", "center": [0, 0, 1], "radius": 0.25, "emission": [3, 2, 1], "material": {"type": "mirror"}},
                 {"type": "rectangle", "emission": [6, 5, 4], "emission_two_sided": True, "transform": [{"translate": [0, 2, 0]}]},
             ],
-            lights=[{"type": "point", "position": [1, 1, 2], "intensity": 2.0}, {"type": "environment", "radiance": 0.05}],
+            lights=[
+                {"type": "point", "position": [1, 1, 2], "intensity": 2.0},
+                {"type": "spot", "position": [1, 2, 2], "target": [0, 0, 0], "intensity": 3.0},
+                {"type": "directional", "direction": [0, -1, 0.2], "irradiance": 1.5},
+                {"type": "environment", "radiance": 0.05},
+            ],
         )
     )
 
@@ -259,7 +264,7 @@ def _read_back(device, tables: bool, light_dtype: np.dtype):
     # the readers skip c1 / c2 of types that have none (kept 0)
     no_c12 = ~np.isin(mt["type"], [materials.CODES["MAT_BLINN_PHONG"], materials.CODES["MAT_CONDUCTOR"]])
     want_m[no_c12, 7:] = 0.0
-    assert n_l == 5 and set(lt["type"].astype(int)) == set(lights.TYPES.values.values())
+    assert n_l == 7 and set(lt["type"].astype(int)) == set(lights.TYPES.values.values())
     assert set(mt["type"].astype(int)) == set(materials.MATERIAL_CODES.values())
     env = lt[lt["type"] == lights.TYPES["LIGHT_ENVIRONMENT"]][0]
     got = (outs[0].reshape(n_l, 8), outs[1].reshape(n_m, 13), outs[2])

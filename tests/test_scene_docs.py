@@ -63,7 +63,8 @@ def _rows(text: str) -> dict[tuple[str, str], str]:
 
 def test_each_table_row_shows_the_fields_type_default_and_limits():
     rows = _rows(docs.render())
-    assert rows[("Camera", "fov")].startswith("| `fov` | float | required | > 0; < 180 |")
+    assert rows[("Camera", "fov")].startswith("| `fov` | float or null | `null` | > 0; < 180 |")  # required by type, not always
+    assert rows[("Camera", "eye")].startswith("| `eye` | [Vec3](#vec3) | required |")
     assert "[Vec3](#vec3)" in rows[("Camera", "eye")]
     assert "one of: [BoxFilter](#boxfilter) \\| [TentFilter](#tentfilter)" in rows[("Film", "filter")]
     assert '`{"type": "gaussian"}`' in rows[("Film", "filter")]  # a default factory's model, as the JSON that makes it

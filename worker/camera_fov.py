@@ -16,26 +16,6 @@ aspect = width / height:
 
 from __future__ import annotations
 
-import math
+from service.scene.camera import FOV_AXES, tan_half_fov_y
 
-FOV_AXES = ("x", "y", "diagonal", "smaller", "larger")
-
-
-def tan_half_fov_y(fov_deg: float, axis: str, aspect: float) -> float:
-    """tan(fov_y / 2) for a field of view of fov_deg degrees along `axis` of a film of aspect width / height."""
-    if not 0.0 < fov_deg < 180.0:
-        raise ValueError(f"fov: must be in (0, 180) degrees, got {fov_deg}")
-    if not aspect > 0.0:
-        raise ValueError(f"aspect: must be > 0, got {aspect}")
-    t = math.tan(math.radians(fov_deg) / 2.0)
-    if axis == "smaller":
-        axis = "x" if aspect < 1.0 else "y"
-    elif axis == "larger":
-        axis = "x" if aspect > 1.0 else "y"
-    if axis == "y":
-        return t
-    if axis == "x":
-        return t / aspect
-    if axis == "diagonal":
-        return t / math.sqrt(1.0 + aspect * aspect)
-    raise ValueError(f"fov_axis: must be one of {', '.join(FOV_AXES)}, got {axis!r}")
+__all__ = ["FOV_AXES", "tan_half_fov_y"]

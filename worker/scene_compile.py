@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from kernels.layout import lanes, lights, materials, scene_records
+from kernels.layout import cameras, lanes, lights, materials, scene_records
 from service.scene import Scene
 from service.scene.materials import BlinnPhong, Conductor, Dielectric, Diffuse, Mirror
 from service.scene.meshfile import load_mesh
@@ -29,9 +29,10 @@ from .geometry import find_parallelograms
 from .texture_atlas import TextureAtlas
 
 # The device codes and records (kernels/layout/): the contract names types, the worker codes them.
-LIGHT_TRIANGLE, LIGHT_SPHERE, LIGHT_POINT, LIGHT_ENVIRONMENT = (
-    lights.TYPES[f"LIGHT_{t}"] for t in ("TRIANGLE", "SPHERE", "POINT", "ENVIRONMENT")
+LIGHT_TRIANGLE, LIGHT_SPHERE, LIGHT_POINT, LIGHT_ENVIRONMENT, LIGHT_SPOT, LIGHT_DIRECTIONAL = (
+    lights.TYPES[f"LIGHT_{t}"] for t in ("TRIANGLE", "SPHERE", "POINT", "ENVIRONMENT", "SPOT", "DIRECTIONAL")
 )
+CAMERA_CODES = cameras.TYPES.values
 PRIM_FLAG_EMIT_TWO_SIDED, PRIM_FLAG_FLIPPED, PRIM_FLAG_TEXTURED = (
     scene_records.PRIM_FLAGS[f"PRIM_FLAG_{f}"] for f in ("EMIT_TWO_SIDED", "FLIPPED", "TEXTURED")
 )
@@ -39,6 +40,8 @@ MAT_FLAG_TWO_SIDED = materials.FLAGS["MAT_FLAG_TWO_SIDED"]
 MATERIAL_CODES = materials.MATERIAL_CODES
 MATERIAL_DTYPE = np.dtype(materials.MATERIAL.numpy_dtype())
 LIGHT_DTYPE = np.dtype(lights.LIGHT.numpy_dtype())
+LIGHT_FLOAT4S = lights.LIGHT.size // 16
+ENVMAP_DTYPE = np.dtype(lights.ENVMAP.numpy_dtype())
 _UV, _UV_PER_WORLD = scene_records.TRI_UV.word("uv"), scene_records.TRI_UV.word("uv_per_world")
 
 _BOX_QUADS = np.array(
@@ -66,7 +69,7 @@ class CompiledScene:
     sphere_info: np.ndarray  # (m, 4) int32
     materials: np.ndarray  # (k, 4, 4) float32
     emissions: np.ndarray  # (e, 4) float32
-    lights: np.ndarray  # (l, 3, 4) float32
+    lights: np.ndarray  # (l, LIGHT_FLOAT4S, 4) float32
     light_cdf: np.ndarray  # (l,) float32: inclusive cumulative selection probability
     light_table: np.ndarray  # (l, 2) float32: alias table (keep probability, alias index as int bits)
     tri_ng: np.ndarray  # (n, 4) float32: unit geometric normal, w = 1 where shading normals exist
@@ -74,6 +77,7 @@ class CompiledScene:
     textures: TextureAtlas  # texels, tex_info, tex_levels (kernels/textures/texture_lookup.cl)
     lane_tables: np.ndarray  # (LANE_TABLE_ROWS, LANE_TABLE_W) float32: lights and materials by field
     env_light: int  # index in lights, or -1
+    envmap: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))  # the environment image buffer (lights.ENVMAP)
     camera: dict = field(default_factory=dict)
     shape_of_triangle: np.ndarray | None = None  # (n,) int32: which scene shape made each triangle
     # (k, 2) int32: triangle pairs (a, b) of rectangles, quads and box faces that are
@@ -353,7 +357,8 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
     if emissions:
         emissions_a[:, :3] = emissions
 
-    lights, power = _lights(scene, triangles, tri_info, spheres_a, sphere_info_a, emissions_a)
+    envmap = environment_image(scene, assets, max_texture_texels)
+    lights, power = _lights(scene, triangles, tri_info, spheres_a, sphere_info_a, emissions_a, envmap)
     env = -1
     for i, rec in enumerate(lights):
         if int(rec[0, 0]) == LIGHT_ENVIRONMENT:
@@ -384,15 +389,60 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
         textures=atlas.finish(),
         lane_tables=lane_tables(triangles, spheres_a, lights, light_table, materials_a),
         env_light=env,
+        envmap=envmap,
         camera=camera_vectors(scene),
         shape_of_triangle=owner,
         parallelograms=pairs,
     )
 
 
-def _lights(scene, triangles, tri_info, spheres, sphere_info, emissions):
-    """Light records (kernels/layout/lights.py: LIGHT, as (n, 3, 4) float32) and their powers;
-    fills the light column of tri_info / sphere_info."""
+def environment_image(scene: Scene, assets: AssetSource, max_texels: int) -> np.ndarray:
+    """The environment image buffer (kernels/layout/lights.py: ENVMAP, then its arrays), or an
+    empty one: the radiance times scale, and worker/envmap_distribution.py's sampling arrays."""
+    env = scene.environment()
+    if env is None or not env.has_image:
+        return np.zeros(0, np.float32)
+    from service.scene.texturefile import load_texture
+
+    from .texture_atlas import TextureLimitError
+
+    where = next(w for w, _, _ in scene.environment_images())
+    data = assets.file_bytes(env.file) if env.file else assets.asset_bytes(env.asset)
+    try:
+        image = load_texture(data, env.format, "linear", max_texels=max_texels, clamp=False)
+    except ValueError as e:
+        raise TextureLimitError(f"{where}: {e}") from None
+    return envmap_buffer(image * np.float32(env.scale), env.rotation_matrix())
+
+
+def envmap_buffer(radiance: np.ndarray, to_world: np.ndarray) -> np.ndarray:
+    """The ENVMAP buffer of an (H, W, 3) radiance image (row 0 the top) and its 3×3 rotation."""
+    from .envmap_distribution import build
+
+    dist = build(radiance)
+    h, w = dist.height, dist.width
+    head = np.zeros(1, ENVMAP_DTYPE)
+    n_head = ENVMAP_DTYPE.itemsize // 4
+    offsets = np.cumsum([n_head, h * w * 3, h * w, h + 1])
+    head["width"], head["height"] = w, h
+    head["radiance"], head["pdf"], head["marginal"], head["conditional"] = offsets
+    head["rows"] = np.asarray(to_world, np.float64).reshape(9)
+    parts = [head.view(np.float32), radiance.reshape(-1), dist.pdf.reshape(-1), dist.marginal_cdf, dist.conditional_cdf.reshape(-1)]
+    return np.concatenate([np.asarray(p, np.float32) for p in parts])
+
+
+def envmap_mean_radiance(buffer: np.ndarray) -> np.ndarray:
+    """∫ L dω / 4π of an ENVMAP buffer's radiance (rgb), the texels weighted by the solid angle they cover."""
+    head = buffer[: ENVMAP_DTYPE.itemsize // 4].view(ENVMAP_DTYPE)[0]
+    w, h, at = int(head["width"]), int(head["height"]), int(head["radiance"])
+    rad = buffer[at : at + w * h * 3].reshape(h, w, 3).astype(np.float64)
+    sin_theta = np.sin(np.pi * (np.arange(h) + 0.5) / h)
+    return (rad * sin_theta[:, None, None]).sum(axis=(0, 1)) * (2.0 * math.pi * math.pi / (w * h)) / (4.0 * math.pi)
+
+
+def _lights(scene, triangles, tri_info, spheres, sphere_info, emissions, envmap):
+    """Light records (kernels/layout/lights.py: LIGHT, as (n, LIGHT_FLOAT4S, 4) float32) and their
+    powers; fills the light column of tri_info / sphere_info."""
     recs, power = [], []
     emit_tris = np.nonzero(tri_info[:, 2] >= 0)[0]
     if emit_tris.size:
@@ -431,22 +481,45 @@ def _lights(scene, triangles, tri_info, spheres, sphere_info, emissions):
         rec["position"] = light.position
         recs.append(rec)
         power.append(np.array([4.0 * math.pi * luminance(light.intensity)]))
+    lo, hi = _bounds(triangles, spheres)
+    radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-3)
+    for light in scene.spot_lights():
+        rec = np.zeros(1, LIGHT_DTYPE)
+        rec["type"] = LIGHT_SPOT
+        rec["le"] = light.intensity
+        rec["position"] = light.position
+        rec["direction"] = light.axis()
+        cos_outer, cos_inner = math.cos(math.radians(light.cutoff_angle)), math.cos(math.radians(light.beam()))
+        rec["cos_outer"], rec["cos_inner"] = cos_outer, cos_inner
+        recs.append(rec)
+        # the cone out to the middle of the falloff: about the solid angle the falloff integrates to
+        power.append(np.array([2.0 * math.pi * (1.0 - 0.5 * (cos_outer + cos_inner)) * luminance(light.intensity)]))
+    for light in scene.directional_lights():
+        rec = np.zeros(1, LIGHT_DTYPE)
+        rec["type"] = LIGHT_DIRECTIONAL
+        rec["le"] = light.irradiance
+        rec["direction"] = light.axis()
+        rec["cos_outer"] = math.cos(math.radians(light.angular_radius))
+        recs.append(rec)
+        # the power through the scene's bounding disk
+        power.append(np.array([math.pi * radius * radius * luminance(light.irradiance)]))
     env = scene.environment()
-    if env is not None and max(env.radiance) > 0.0:
-        lo, hi = _bounds(triangles, spheres)
-        radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-3)
+    env_radiance = envmap_mean_radiance(envmap) if len(envmap) else (env.radiance if env is not None else None)
+    if env is not None and max(env_radiance) > 0.0:
         rec = np.zeros(1, LIGHT_DTYPE)
         rec["type"] = LIGHT_ENVIRONMENT
-        rec["le"] = env.radiance
+        rec["index"] = 1 if len(envmap) else 0
+        rec["le"] = env.radiance if not len(envmap) else (0.0, 0.0, 0.0)
         recs.append(rec)
-        # pbrt's estimate of an infinite light's power: 4 pi^2 R^2 L over the scene's bounding sphere.
-        power.append(np.array([4.0 * math.pi * math.pi * radius * radius * luminance(env.radiance)]))
+        # pbrt's estimate of an infinite light's power: 4 pi^2 R^2 L over the scene's bounding sphere
+        # (L the mean radiance of an image)
+        power.append(np.array([4.0 * math.pi * math.pi * radius * radius * luminance(env_radiance)]))
     if not recs:
-        return np.zeros((0, 3, 4), np.float32), np.zeros(0)
-    # the records as the kernels index them: three float4 per light
+        return np.zeros((0, LIGHT_FLOAT4S, 4), np.float32), np.zeros(0)
+    # the records as the kernels index them: LIGHT_FLOAT4S float4 per light
     out = np.zeros(sum(len(r) for r in recs), LIGHT_DTYPE)  # concatenate would drop the padding
     out[:] = np.concatenate(recs)
-    return out.view(np.float32).reshape(-1, 3, 4), np.concatenate(power)
+    return out.view(np.float32).reshape(-1, LIGHT_FLOAT4S, 4), np.concatenate(power)
 
 
 def _bounds(triangles: np.ndarray, spheres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -463,18 +536,29 @@ def _bounds(triangles: np.ndarray, spheres: np.ndarray) -> tuple[np.ndarray, np.
 
 
 def camera_vectors(scene: Scene) -> dict:
-    """The pinhole camera's kernel arguments (see kernels/camera/pinhole.cl)."""
+    """The camera's kernel arguments (CAMERA_PARAMS; kernels/camera/camera.cl): the pinhole
+    frame (right and up scaled by aspect tan(fov_y/2) and tan(fov_y/2), forward unit) for
+    perspective and thin-lens cameras, the film's half extents in world units for an
+    orthographic one; its type code and lens (aperture radius, focus distance)."""
     cam, film = scene.camera, scene.film
     right, up, back = cam.basis()
-    t = cam.tan_half_fov()
     aspect = film.width / film.height
+    if cam.type == "orthographic":
+        w, h = cam.film_size(aspect)
+        sx, sy = 0.5 * w, 0.5 * h
+    else:
+        sy = cam.tan_half_fov(aspect)
+        sx = sy * aspect
 
     def f4(v):
         return np.array([v[0], v[1], v[2], 0.0], np.float32)
 
+    lens = (float(cam.aperture_radius or 0.0), cam.focus_depth(), 0.0, 0.0) if cam.type == "thin_lens" else (0.0, 0.0, 0.0, 0.0)
     return {
         "origin": f4(cam.eye),
-        "right": f4(right * t * aspect),
-        "up": f4(up * t),
+        "right": f4(right * sx),
+        "up": f4(up * sy),
         "forward": f4(-back),
+        "type": CAMERA_CODES[f"CAMERA_{cam.type.upper()}"],
+        "lens": np.array(lens, np.float32),
     }

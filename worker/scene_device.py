@@ -45,6 +45,7 @@ class SceneBuffers:
             "texels": (cs.textures.texels, np.float32),
             "tex_info": (cs.textures.info, np.float32),
             "tex_levels": (cs.textures.levels, np.float32),
+            "envmap": (cs.envmap, np.float32),
         }
         values: dict = {name: _buffer(device, array, dtype) for name, (array, dtype) in buffers.items()}
         self.buffers = list(values.values())

@@ -23,7 +23,7 @@
 #include "core/lanes.cl"
 #include "scene/scene_data.cl"
 #include "lights/light.cl"
-#include "camera/pinhole.cl"
+#include "camera/camera.cl"
 #include "sampling/sobol_owen.cl"
 #include "integrators/packet_trace.cl"
 
@@ -130,11 +130,13 @@ __kernel void path_trace(
     const int end = min(n_items, base + LANES * rounds);
     const SceneGeometry geo = scene_geometry(GEOMETRY_PARAMS_ARGS);
     SceneData sd = scene_data(SCENE_DATA_PARAMS_ARGS);
-    const Camera cam = camera_make(cam_origin, cam_right, cam_up, cam_forward, film_w, film_h);
+    const Camera cam = camera_of(CAMERA_PARAMS_ARGS);
     const float depth_scale = 1.0f / __builtin_sqrtf(dot(cam.forward, cam.forward));
     const float3 env_Le = environment_radiance(&sd);
-    const int env_on = env_Le.x > 0.0f || env_Le.y > 0.0f || env_Le.z > 0.0f;
     const float env_pdf = environment_pdf(&sd);
+    const Envmap env_img = environment_image(&sd);   // width 0: none (a constant environment, or none)
+    const float env_pmf = environment_pmf(&sd);
+    const int env_on = env_Le.x > 0.0f || env_Le.y > 0.0f || env_Le.z > 0.0f || env_img.width > 0;
     // The ray cone of a pixel (texture level of detail): its spread angle per unit length.
     const float cone_angle = 2.0f * __builtin_sqrtf(dot(cam.up, cam.up)) / (float)film_h;
 
@@ -172,17 +174,17 @@ __kernel void path_trace(
             const li start = (LANE_BITS & take) != 0;
             {
                 Sampler s2;
-                lv3 dir;
+                lv3 org, dir;
                 const lv2 film = camera_path_start(&cam, start ? item : LI(base), tile_x0, tile_y0, tile_w, tile_h,
-                                                   sample0, film_w, seed, sampler_kind, 1, &s2, &dir);
+                                                   sample0, film_w, seed, sampler_kind, 1, &s2, &org, &dir);
                 smp.pixel = start ? s2.pixel : smp.pixel;
                 smp.key = start ? s2.key : smp.key;
                 smp.skey = start ? s2.skey : smp.skey;
                 smp.index = start ? s2.index : smp.index;
                 smp.rindex = start ? s2.rindex : smp.rindex;
-                o = v3_sel(start, v3_uni(cam.origin), o);
+                o = v3_sel(start, org, o);
                 d = v3_sel(start, dir, d);
-                prev_p = v3_sel(start, v3_uni(cam.origin), prev_p);
+                prev_p = v3_sel(start, org, prev_p);
                 L = v3_sel(start, v3_splat(LF(0.0f)), L);
                 beta = v3_sel(start, v3_splat(LF(1.0f)), beta);
                 coverage = start ? LF(0.0f) : coverage;
@@ -214,8 +216,15 @@ __kernel void path_trace(
         if (env_on) {
             const li miss = done;
             if (lany(miss)) {
-                const lf w = prev_delta ? LF(1.0f) : power_heuristic(prev_pdf, LF(env_pdf));
-                L = v3_sel(miss, v3_add(L, v3_scale(v3_mul(beta, v3_uni(env_Le)), w)), L);
+                // the radiance and light-sampling pdf of the direction the path left along
+                lv3 Le = v3_uni(env_Le);
+                lf lpdf = LF(env_pdf);
+                if (env_img.width > 0) {
+                    Le = envmap_eval(&env_img, d);
+                    lpdf = env_pmf * envmap_pdf(&env_img, d);
+                }
+                const lf w = prev_delta ? LF(1.0f) : power_heuristic(prev_pdf, lpdf);
+                L = v3_sel(miss, v3_add(L, v3_scale(v3_mul(beta, Le), w)), L);
             }
         }
         li live = hit;   // lanes whose path goes on past this vertex

@@ -14,7 +14,7 @@
 // nearest to it.
 #include "scene/scene_data.cl"
 #include "lights/light.cl"
-#include "camera/pinhole.cl"
+#include "camera/camera.cl"
 #include "sampling/sobol_owen.cl"
 
 #define PHOTON_MAX_NEAREST 64
@@ -91,7 +91,7 @@ __kernel void photon_gather(
     if (gid >= tile_w * tile_h * n_samples) return;
     const SceneGeometry geo = scene_geometry(GEOMETRY_PARAMS_ARGS);
     SceneData sd = scene_data(SCENE_DATA_PARAMS_ARGS);
-    Camera cam = camera_make(cam_origin, cam_right, cam_up, cam_forward, film_w, film_h);
+    Camera cam = camera_of(CAMERA_PARAMS_ARGS);
     Sampler smp;
     float2 film;
     Ray ray = camera_path_ray(&cam, gid, tile_x0, tile_y0, tile_w, tile_h, sample0, film_w, seed, 0u, 1, &smp, &film);

@@ -27,7 +27,7 @@
 // the AOV sums by the sample count, so it is free; bench/volume.py reads it).
 #include "scene/scene_data.cl"
 #include "lights/light.cl"
-#include "camera/pinhole.cl"
+#include "camera/camera.cl"
 #include "sampling/sobol_owen.cl"
 #include "volumes/grid_trilinear.cl"
 #include "volumes/transfer_function.cl"
@@ -219,7 +219,7 @@ __kernel void volume_render(
     SceneData sd = scene_data(SCENE_DATA_PARAMS_ARGS);
 
     // Dimensions: 0-1 film position, 2 first-step offset, 3-5 the surface's light sample.
-    Camera cam = camera_make(cam_origin, cam_right, cam_up, cam_forward, film_w, film_h);
+    Camera cam = camera_of(CAMERA_PARAMS_ARGS);
     Sampler smp;
     float2 film;
     Ray ray = camera_path_ray(&cam, gid, tile_x0, tile_y0, tile_w, tile_h, sample0, film_w, seed, 0u, jitter, &smp, &film);

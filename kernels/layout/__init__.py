@@ -7,6 +7,7 @@ kernel argument list, one module per record family.
 * `lights`         the light record, light types, the alias table (kernels/lights/light.cl)
 * `lanes`          the lane-table rows (kernels/core/lanes.cl: lane_table)
 * `textures`       texture and mip-level records (kernels/textures/texture_lookup.cl)
+* `cameras`        the camera type codes (kernels/camera/camera.cl)
 * `kernel_args`    GEOMETRY_PARAMS, SCENE_DATA_PARAMS: argument lists bound by name
 
 `opencl_prelude()` is the text every program starts with (kernels.source puts it
@@ -21,7 +22,7 @@ from __future__ import annotations
 
 from functools import cache
 
-from . import bvh, kernel_args, lanes, lights, materials, scene_records, textures
+from . import bvh, cameras, kernel_args, lanes, lights, materials, scene_records, textures
 from .records import Constants, Record, Rows, comment, define_value
 
 FAMILIES = {
@@ -31,6 +32,7 @@ FAMILIES = {
     "lights": lights,
     "lanes": lanes,
     "textures": textures,
+    "cameras": cameras,
 }
 C_HEADER_PATH = "worker/bvh/bvh_layout.h"
 

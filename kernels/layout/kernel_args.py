@@ -68,6 +68,7 @@ SCENE_DATA_PARAMS = Params(
         *_buffers("float4", "tri_ng"),
         *_buffers("float", "tables", "tri_uvs"),
         *_buffers("float4", "texels", "tex_info", "tex_levels"),
+        *_buffers("float", "envmap"),
         Param("n_lights", "int"),
         Param("env_light", "int"),
         Param("n_materials", "int"),
@@ -77,7 +78,13 @@ SCENE_DATA_PARAMS = Params(
 CAMERA_PARAMS = Params(
     "CAMERA_PARAMS",
     "",
-    (*(Param(f"cam_{v}", "float4") for v in ("origin", "right", "up", "forward")), Param("film_w", "int"), Param("film_h", "int")),
+    (
+        *(Param(f"cam_{v}", "float4") for v in ("origin", "right", "up", "forward")),
+        Param("film_w", "int"),
+        Param("film_h", "int"),
+        Param("cam_type", "int"),  # a CAMERA_* code (kernels/layout/cameras.py)
+        Param("cam_lens", "float4"),  # thin lens: (aperture radius, focus distance, 0, 0)
+    ),
 )
 
 # the per-launch integers of a tile's sample pass (worker/device.py: KernelLauncher's varying ones)

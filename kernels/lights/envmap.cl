@@ -34,10 +34,28 @@
 typedef struct {
     float3 r0, r1, r2;  // the rows of to_world (a rotation)
     int width, height;
+    __global const float* radiance;         // height * width * 3: rgb, row 0 the top (v = 0)
     __global const float* marginal_cdf;     // height + 1
     __global const float* conditional_cdf;  // height * (width + 1)
     __global const float* pdf;              // height * width: p(u, v) of each texel
 } Envmap;
+
+// The Envmap of an environment image buffer (kernels/layout/lights.py: ENVMAP, written by
+// worker/scene_compile.py: envmap_buffer): its header, then its arrays.
+inline Envmap envmap_of(__global const float* buf) {
+    Envmap e;
+    e.width = (int)buf[ENVMAP_HDR_WIDTH];
+    e.height = (int)buf[ENVMAP_HDR_HEIGHT];
+    e.radiance = buf + (int)buf[ENVMAP_HDR_RADIANCE];
+    e.pdf = buf + (int)buf[ENVMAP_HDR_PDF];
+    e.marginal_cdf = buf + (int)buf[ENVMAP_HDR_MARGINAL];
+    e.conditional_cdf = buf + (int)buf[ENVMAP_HDR_CONDITIONAL];
+    __global const float* r = buf + ENVMAP_HDR_ROWS;
+    e.r0 = (float3)(r[0], r[1], r[2]);
+    e.r1 = (float3)(r[3], r[4], r[5]);
+    e.r2 = (float3)(r[6], r[7], r[8]);
+    return e;
+}
 
 inline lv3 envmap_to_local(const Envmap* e, lv3 d) {
     // to_world^T d: the columns of to_world^T are its rows
@@ -93,6 +111,40 @@ inline lf envmap_uv_pdf(const Envmap* e, lv2 uv) {
     col = col < 0 ? LI(0) : (col > e->width - 1 ? LI(e->width - 1) : col);
     row = row < 0 ? LI(0) : (row > e->height - 1 ? LI(e->height - 1) : row);
     return gather_f(e->pdf, row * e->width + col);
+}
+
+// The rgb of texel (row, col).
+inline lv3 envmap_texel(const Envmap* e, li row, li col) {
+    li k = 3 * (row * e->width + col);
+    return v3(gather_f(e->radiance, k), gather_f(e->radiance, k + 1), gather_f(e->radiance, k + 2));
+}
+
+// The radiance at (u, v), looked up bilinearly as Mitsuba 3 does (measured by
+// tests/test_envmap_sampling.py): texel (row j, column i) sits at
+// u = (i + 0.5) / W, v = j / (H - 1); u wraps around, v clamps at the poles.
+inline lv3 envmap_eval_uv(const Envmap* e, lv2 uv) {
+    lf x = uv.x * (float)e->width - 0.5f;
+    lf y = uv.y * (float)(e->height - 1);
+    lf x0f = floor(x), y0f = floor(y);
+    lf fx = x - x0f, fy = y - y0f;
+    li i0 = lf_to_li(x0f), j0 = lf_to_li(y0f);
+    i0 = i0 < 0 ? i0 + e->width : i0;
+    i0 = i0 >= e->width ? i0 - e->width : i0;
+    i0 = i0 < 0 ? LI(0) : (i0 > e->width - 1 ? LI(e->width - 1) : i0);
+    li i1 = i0 + 1;
+    i1 = i1 >= e->width ? LI(0) : i1;
+    j0 = j0 < 0 ? LI(0) : (j0 > e->height - 1 ? LI(e->height - 1) : j0);
+    fy = y0f < 0.0f ? LF(0.0f) : fy;
+    li j1 = j0 + 1;
+    j1 = j1 > e->height - 1 ? LI(e->height - 1) : j1;
+    lv3 a = v3_add(v3_scale(envmap_texel(e, j0, i0), 1.0f - fx), v3_scale(envmap_texel(e, j0, i1), fx));
+    lv3 b = v3_add(v3_scale(envmap_texel(e, j1, i0), 1.0f - fx), v3_scale(envmap_texel(e, j1, i1), fx));
+    return v3_add(v3_scale(a, 1.0f - fy), v3_scale(b, fy));
+}
+
+// The radiance arriving from world direction d (d from the scene toward the environment).
+inline lv3 envmap_eval(const Envmap* e, lv3 d) {
+    return envmap_eval_uv(e, envmap_dir_to_uv(envmap_to_local(e, d)));
 }
 
 // The solid-angle pdf of sampling world direction d.

@@ -6,7 +6,14 @@
 //   sphere emitter    uniform direction in the cone it subtends (pdf 1/(2 pi (1 - cos_max)));
 //                     from inside the sphere, a uniform point on it
 //   point light       its position (a delta light: no MIS)
-//   environment       a uniform direction on the sphere (pdf 1/(4 pi))
+//   spot light        its position, intensity times Mitsuba's falloff (delta)
+//   directional       the direction against its travel; with an angular radius r, a
+//                     uniform direction in the cone of half-angle r around it, of radiance
+//                     E / (pi sin^2 r) over pdf 1 / (2 pi (1 - cos r)): counted as a delta
+//                     light (weight 1, E 2 / (1 + cos r) per sample: E for r = 0), since no
+//                     BSDF-sampled ray is ever said to reach it
+//   environment       constant: a uniform direction on the sphere (pdf 1/(4 pi));
+//                     an image: its luminance x sin theta distribution (lights/envmap.cl)
 // All pdfs returned here are solid-angle densities times the selection pmf.
 // Lane-generic (core/lanes.cl): each light type's code runs when any lane chose one.
 #ifndef LIGHTS_LIGHT_CL
@@ -14,6 +21,7 @@
 
 #include "scene/scene_data.cl"
 #include "sampling/warp.cl"
+#include "lights/envmap.cl"
 
 // LIGHT_* types and the light record: kernels/layout/lights.py.
 
@@ -141,6 +149,28 @@ inline lf light_pdf_at(const SceneData* sd, li light, lv3 x, lv3 p, lv3 n) {
     return pdf;
 }
 
+// Mitsuba 3's spot falloff of the angle theta off the axis (cos_t = cos theta):
+// 1 inside the beam, then (cutoff - theta) / (cutoff - beam) to 0 at the cutoff.
+inline lf spot_falloff(lf cos_t, lf cos_outer, lf cos_inner) {
+    lf theta = acos(lf_min(lf_max(cos_t, LF(-1.0f)), LF(1.0f)));
+    lf cutoff = acos(LF(cos_outer)), beam = acos(LF(cos_inner));
+    lf w = cutoff > beam ? (cutoff - theta) / (cutoff - beam) : LF(1.0f);
+    w = cos_t >= cos_inner ? LF(1.0f) : w;
+    return cos_t > cos_outer ? w : LF(0.0f);
+}
+
+// The environment light's image: an Envmap with width 0 where it has none.
+inline Envmap environment_image(const SceneData* sd) {
+    Envmap e;
+    e.width = 0;
+    if (sd->env_light >= 0 && sd->lights[LIGHT_REC_FLOAT4S * sd->env_light].y > 0.5f) e = envmap_of(sd->envmap);
+    return e;
+}
+
+inline float environment_pmf(const SceneData* sd) {
+    return sd->env_light < 0 ? 0.0f : sd->lights[LIGHT_REC_FLOAT4S * sd->env_light + LIGHT_REC_PMF / 4].w;
+}
+
 inline float environment_pdf(const SceneData* sd) {
     if (sd->env_light < 0) return 0.0f;
     return sd->lights[LIGHT_REC_FLOAT4S * sd->env_light + LIGHT_REC_PMF / 4].w * INV_4PI_F;
@@ -231,7 +261,7 @@ inline li light_sample(const SceneData* sd, lv3 x, lf u_sel, lv2 u, LightSample*
         pdf = is ? spdf : pdf;
         ok &= !is | sok;
     }
-    li point = type == LIGHT_POINT;
+    li point = (type == LIGHT_POINT) | (type == LIGHT_SPOT);
     if (lany(point))
         p = v3_sel(point, LIGHT_TABLES(sd) ? lane_table3(LT_ROW(sd, LT_LIGHT_P), light) : gather_f3(sd->lights, LIGHT_REC_FLOAT4S * light + LIGHT_REC_POSITION / 4), p);
 
@@ -248,16 +278,48 @@ inline li light_sample(const SceneData* sd, lv3 x, lf u_sel, lv2 u, LightSample*
     li area = (type == LIGHT_TRIANGLE) | (type == LIGHT_SPHERE);
     ok &= !area | (v3_dot(n, ls->wi) < 0.0f) | ((flags & PRIM_FLAG_EMIT_TWO_SIDED) != 0);
     if (lany(point)) {
-        ls->Le = v3_sel(point, v3_scale(hd.Le, 1.0f / d2), ls->Le);
+        lf falloff = LF(1.0f);
+        li spot = type == LIGHT_SPOT;
+        if (lany(spot)) {
+            const li rec = LIGHT_REC_FLOAT4S * (spot ? light : LI(0));
+            const lv4 pc = gather_f4(sd->lights, rec + LIGHT_REC_POSITION / 4);   // position, cos_outer
+            const lv4 dc = gather_f4(sd->lights, rec + LIGHT_REC_DIRECTION / 4);  // axis, cos_inner
+            lf f = spot_falloff(-v3_dot(v4_xyz(dc), ls->wi), pc.w, dc.w);
+            falloff = spot ? f : falloff;
+        }
+        ls->Le = v3_sel(point, v3_scale(hd.Le, falloff / d2), ls->Le);
         ls->pdf = point ? pmf : ls->pdf;
         ls->delta = point;
     }
+    li sun = type == LIGHT_DIRECTIONAL;
+    if (lany(sun)) {
+        const li rec = LIGHT_REC_FLOAT4S * (sun ? light : LI(0));
+        const lf cos_r = gather_f4(sd->lights, rec + LIGHT_REC_POSITION / 4).w;
+        const lv3 axis = v3_neg(gather_f3(sd->lights, rec + LIGHT_REC_DIRECTION / 4));   // toward the sun
+        lv3 t, bt;
+        onb_from_normal(axis, &t, &bt);
+        const lv3 w = to_world(square_to_uniform_cone(u, cos_r), t, bt, axis);
+        ls->wi = v3_sel(sun, v3_sel(cos_r < 1.0f, w, axis), ls->wi);
+        ls->dist = sun ? LF(RAY_TMAX_F) : ls->dist;
+        ls->Le = v3_sel(sun, v3_scale(hd.Le, 2.0f / (1.0f + cos_r)), ls->Le);
+        ls->pdf = sun ? pmf : ls->pdf;
+        ls->delta |= sun;
+        ok = sun ? pmf > 0.0f : ok;
+    }
     li env = type == LIGHT_ENVIRONMENT;
     if (lany(env)) {
-        ls->wi = v3_sel(env, square_to_uniform_sphere(u), ls->wi);
+        lv3 wi = square_to_uniform_sphere(u);
+        lf epdf = LF(INV_4PI_F);
+        const Envmap e = environment_image(sd);
+        if (e.width > 0) {
+            lv2 uv;
+            wi = envmap_sample(&e, u, &uv, &epdf);
+            ls->Le = v3_sel(env, envmap_eval_uv(&e, uv), ls->Le);
+        }
+        ls->wi = v3_sel(env, wi, ls->wi);
         ls->dist = env ? LF(RAY_TMAX_F) : ls->dist;
-        ls->pdf = env ? pmf * INV_4PI_F : ls->pdf;
-        ok = env ? pmf > 0.0f : ok;
+        ls->pdf = env ? pmf * epdf : ls->pdf;
+        ok = env ? (pmf > 0.0f) & (epdf > 0.0f) : ok;
     }
     return ok;
 }

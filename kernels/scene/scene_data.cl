@@ -17,6 +17,7 @@
 //               (u, v) units per world unit, sqrt(uv area / area), and 0 (read only on
 //               primitives flagged textured)
 //   texels, tex_info, tex_levels: the textures (textures/texture_lookup.cl)
+//   envmap      the environment image: header, radiance, sampling arrays (lights/envmap.cl)
 //   tables      lane tables (worker/scene_compile.py: lane_tables): the same light,
 //               alias and material data by field, LANE_TABLE_W columns per row, for
 //               scenes with at most LANE_TABLE_W lights (materials): a packet reads a
@@ -51,6 +52,7 @@ typedef struct {
     __global const float4* texels;
     __global const float4* tex_info;
     __global const float4* tex_levels;
+    __global const float* envmap;   // the environment image (lights/envmap.cl: envmap_of), if any
     int n_lights;
     int env_light;
     int n_materials;
@@ -84,6 +86,7 @@ inline SceneData scene_data(SCENE_DATA_PARAMS) {
     sd.texels = sd_texels;
     sd.tex_info = sd_tex_info;
     sd.tex_levels = sd_tex_levels;
+    sd.envmap = sd_envmap;
     sd.n_lights = sd_n_lights;
     sd.env_light = sd_env_light;
     sd.n_materials = sd_n_materials;

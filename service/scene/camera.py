@@ -1,4 +1,21 @@
-"""The pinhole camera: look-at placement and a vertical field of view.
+"""The camera: look-at placement, and a perspective, thin-lens or orthographic projection.
+
+``type``:
+
+* ``perspective`` (the default) a pinhole: ``fov`` degrees along ``fov_axis``
+  (``y``, the default: top to bottom edge; ``x``: left to right; ``diagonal``;
+  ``smaller`` / ``larger``: of width and height, as Mitsuba 3's ``fov_axis``).
+* ``thin_lens``   the pinhole's frame with a lens of ``aperture_radius`` (world
+  units) focused at ``focus_distance`` along the viewing direction, or on the
+  point ``focus_on`` (its distance along the viewing direction): depth of field.
+  A point at distance z is spread over a circle of angular diameter
+  2·aperture_radius·|z − focus_distance| / (z·focus_distance). Mitsuba 3's
+  ``thinlens``.
+* ``orthographic`` a parallel projection: every ray travels along the viewing
+  direction from a film rectangle centred on ``eye``, ``film_width`` ×
+  ``film_height`` world units (give one; the other follows from the image's
+  aspect), or ``scale``: Mitsuba 3's ``orthographic`` with a uniform to_world
+  scale s, whose film is 2s wide. No ``fov``.
 
 The view matrix is the notes' ``M_v = R^{-1} T^{-1}``: translate the eye to
 the origin, then rotate so that the gaze ``g`` maps to −z, the up vector
@@ -13,11 +30,36 @@ Image conventions: pixel (0, 0) is the top-left corner, row 0 is the first
 from __future__ import annotations
 
 import math
+from typing import Literal
 
 import numpy as np
 from pydantic import Field, model_validator
 
 from .types import ContractModel, Vec3
+
+FOV_AXES = ("x", "y", "diagonal", "smaller", "larger")
+
+
+def tan_half_fov_y(fov_deg: float, axis: str, aspect: float) -> float:
+    """tan(fov_y / 2) for a field of view of fov_deg degrees along `axis` of a film of aspect
+    width / height (y: tan(fov/2); x: that / aspect; diagonal: that / sqrt(1 + aspect²);
+    smaller / larger: x or y, whichever side of the film is the smaller / larger)."""
+    if not 0.0 < fov_deg < 180.0:
+        raise ValueError(f"fov: must be in (0, 180) degrees, got {fov_deg}")
+    if not aspect > 0.0:
+        raise ValueError(f"aspect: must be > 0, got {aspect}")
+    t = math.tan(math.radians(fov_deg) / 2.0)
+    if axis == "smaller":
+        axis = "x" if aspect < 1.0 else "y"
+    elif axis == "larger":
+        axis = "x" if aspect > 1.0 else "y"
+    if axis == "y":
+        return t
+    if axis == "x":
+        return t / aspect
+    if axis == "diagonal":
+        return t / math.sqrt(1.0 + aspect * aspect)
+    raise ValueError(f"fov_axis: must be one of {', '.join(FOV_AXES)}, got {axis!r}")
 
 
 class Camera(ContractModel):
@@ -28,11 +70,39 @@ class Camera(ContractModel):
         description="world-space up direction: image up is its part perpendicular to `target - eye` "
         "(any length, not parallel to the viewing direction)",
     )
-    fov: float = Field(
+    type: Literal["perspective", "thin_lens", "orthographic"] = Field(
+        default="perspective", description="`perspective` (a pinhole), `thin_lens` (depth of field) or `orthographic` (parallel rays)"
+    )
+    fov: float | None = Field(
+        default=None,
         gt=0.0,
         lt=180.0,
-        description="vertical field of view in degrees, from the top to the bottom edge of the film; "
-        "the horizontal one follows from width / height",
+        description="field of view in degrees along `fov_axis` (by default vertical: from the top to the bottom edge of the film; "
+        "the horizontal one follows from width / height); required by perspective and thin_lens, not taken by orthographic",
+    )
+    fov_axis: Literal["x", "y", "diagonal", "smaller", "larger"] = Field(
+        default="y", description="the film axis `fov` spans: x (width), y (height), diagonal, or the smaller / larger of width and height"
+    )
+    aperture_radius: float | None = Field(
+        default=None, ge=0.0, le=1.0e6, description="thin_lens: the lens radius in world units (0: a pinhole)"
+    )
+    focus_distance: float | None = Field(
+        default=None,
+        gt=0.0,
+        description="thin_lens: distance in world units from the lens, along the viewing direction, of the plane in focus; "
+        "give this or `focus_on`",
+    )
+    focus_on: Vec3 | None = Field(
+        default=None, description="thin_lens: a point (world units) to focus on: the plane in focus passes through it"
+    )
+    film_width: float | None = Field(
+        default=None, gt=0.0, description="orthographic: the film's width in world units (the height follows from the aspect)"
+    )
+    film_height: float | None = Field(
+        default=None, gt=0.0, description="orthographic: the film's height in world units (the width follows from the aspect)"
+    )
+    scale: float | None = Field(
+        default=None, gt=0.0, description="orthographic: Mitsuba's to_world scale s: the film is 2·s world units wide"
     )
     near: float = Field(
         default=1e-3, gt=0.0, description="near clip distance (world units) of the EXR's `worldToNDC` matrix only; rays are not clipped"
@@ -53,7 +123,43 @@ class Camera(ContractModel):
             raise ValueError("up: must not be parallel to the viewing direction (target - eye)")
         if self.far <= self.near:
             raise ValueError("far: must be greater than near")
+        ortho = self.type == "orthographic"
+        if ortho and self.fov is not None:
+            raise ValueError("fov: an orthographic camera has none (give film_width, film_height or scale)")
+        if not ortho and self.fov is None:
+            raise ValueError(f"fov: is required by a {self.type} camera")
+        sizes = [n for n in ("film_width", "film_height", "scale") if getattr(self, n) is not None]
+        if ortho and len(sizes) != 1:
+            raise ValueError("give exactly one of film_width, film_height or scale (an orthographic camera's film)")
+        if not ortho and sizes:
+            raise ValueError(f"{sizes[0]}: only an orthographic camera takes it")
+        lens = [n for n in ("aperture_radius", "focus_distance", "focus_on") if getattr(self, n) is not None]
+        if self.type == "thin_lens":
+            if self.aperture_radius is None:
+                raise ValueError("aperture_radius: is required by a thin_lens camera")
+            if (self.focus_distance is None) == (self.focus_on is None):
+                raise ValueError("give exactly one of focus_distance or focus_on (a thin_lens camera)")
+            if self.focus_on is not None and not self.focus_depth() > 1e-9:
+                raise ValueError("focus_on: must lie in front of the camera")
+        elif lens:
+            raise ValueError(f"{lens[0]}: only a thin_lens camera takes it")
         return self
+
+    def focus_depth(self) -> float:
+        """The thin lens's focus distance along the viewing direction."""
+        if self.focus_distance is not None:
+            return float(self.focus_distance)
+        g = np.subtract(self.target, self.eye).astype(np.float64)
+        return float(np.dot(np.subtract(self.focus_on, self.eye), g / np.linalg.norm(g)))
+
+    def film_size(self, aspect: float) -> tuple[float, float]:
+        """The orthographic film's (width, height) in world units, for an image of aspect width / height."""
+        if self.film_width is not None:
+            return self.film_width, self.film_width / aspect
+        if self.film_height is not None:
+            return self.film_height * aspect, self.film_height
+        w = 2.0 * float(self.scale or 1.0)
+        return w, w / aspect
 
     def basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Orthonormal (right, up, back) = (ĝ×t̂, t̂, −ĝ) in world space."""
@@ -77,9 +183,20 @@ class Camera(ContractModel):
         return np.linalg.inv(self.view_matrix())
 
     def projection_matrix(self, aspect: float) -> np.ndarray:
-        """The notes' perspective matrix M_p (OpenGL clip space, z_ndc in [-1, 1])."""
+        """The notes' perspective matrix M_p (OpenGL clip space, z_ndc in [-1, 1]); for an
+        orthographic camera the notes' orthographic one (the film rectangle to [-1, 1]²)."""
         n, f = self.near, self.far
-        t = n * math.tan(math.radians(self.fov) / 2.0)
+        if self.type == "orthographic":
+            w, h = self.film_size(aspect)
+            return np.array(
+                [
+                    [2.0 / w, 0.0, 0.0, 0.0],
+                    [0.0, 2.0 / h, 0.0, 0.0],
+                    [0.0, 0.0, -2.0 / (f - n), -(f + n) / (f - n)],
+                    [0.0, 0.0, 0.0, 1.0],
+                ]
+            )
+        t = n * self.tan_half_fov(aspect)
         r = aspect * t
         l, b = -r, -t
         return np.array(
@@ -91,5 +208,6 @@ class Camera(ContractModel):
             ]
         )
 
-    def tan_half_fov(self) -> float:
-        return math.tan(math.radians(self.fov) / 2.0)
+    def tan_half_fov(self, aspect: float = 1.0) -> float:
+        """tan(fov_y / 2): the vertical half-angle, whichever axis `fov` spans (worker/camera_fov.py)."""
+        return tan_half_fov_y(float(self.fov or 0.0), self.fov_axis, aspect)

@@ -20,7 +20,7 @@ from .errors import SceneError, format_validation_error
 from .film import Film
 from .integrator import Integrator, PathIntegrator
 from .json_limits import count_problems, depth_message, json_depth_problem
-from .lights import EnvironmentLight, Light, PointLight
+from .lights import DirectionalLight, EnvironmentLight, Light, PointLight, SpotLight
 from .limits import DEFAULT_LIMITS, Limits, limits_of
 from .materials import Diffuse, Material
 from .shapes import Mesh, Shape, Sphere
@@ -35,7 +35,9 @@ class Scene(ContractModel):
     name: str = Field(
         default="untitled", max_length=200, description="a label for people: the job's `name` and the EXR's `clfarm:scene_name`"
     )
-    camera: Camera = Field(description="the pinhole camera: its position, where it looks, its vertical field of view")
+    camera: Camera = Field(
+        description="the camera: its position, where it looks, and its projection (perspective, thin_lens or orthographic)"
+    )
     film: Film = Field(description="the image: its size in pixels, its tiles, the reconstruction filter, a crop, the EXR precision")
     integrator: Integrator = Field(
         default_factory=PathIntegrator,
@@ -47,7 +49,8 @@ class Scene(ContractModel):
     )
     shapes: list[Shape] = Field(default_factory=list, description="the geometry; a shape with `emission` is also an area light")
     lights: list[Light] = Field(
-        default_factory=list, description="lights that are not shapes: point lights and at most one environment light"
+        default_factory=list,
+        description="lights that are not shapes: point, spot and directional lights and at most one environment light",
     )
     volume: Volume | None = Field(default=None, description="a density grid (drawn by the volume integrator)")
 
@@ -77,6 +80,7 @@ class Scene(ContractModel):
             errors.append((("volume",), "is required with integrator.type volume"))
         if self.volume is not None and self.integrator.type != "volume":
             errors.append((("volume",), f"the {self.integrator.type} integrator does not draw volumes; set integrator.type to volume"))
+        errors += unsupported_lights(self)
         if not self.shapes and not self.lights and self.volume is None:
             errors.append(((), "the scene has no shapes and no lights"))
         if errors:
@@ -110,12 +114,23 @@ class Scene(ContractModel):
     def point_lights(self) -> list[PointLight]:
         return [light for light in self.lights if isinstance(light, PointLight)]
 
+    def spot_lights(self) -> list[SpotLight]:
+        return [light for light in self.lights if isinstance(light, SpotLight)]
+
+    def directional_lights(self) -> list[DirectionalLight]:
+        return [light for light in self.lights if isinstance(light, DirectionalLight)]
+
+    def environment_images(self) -> list[tuple[str, tuple, EnvironmentLight]]:
+        """(path in the scene, key path in its JSON, light) of the environment light with an image."""
+        return [(f"lights[{i}]", ("lights", i), x) for i, x in enumerate(self.lights) if isinstance(x, EnvironmentLight) and x.has_image]
+
     def asset_refs(self) -> list[tuple[str, str]]:
         """(path in the scene, sha256) of every asset the scene references (meshes, the volume, textures)."""
         refs = [(f"shapes[{i}].asset", s.asset) for i, s in enumerate(self.shapes) if isinstance(s, Mesh) and s.asset]
         if self.volume is not None and self.volume.asset:
             refs.append(("volume.asset", self.volume.asset))
         refs += [(f"{where}.asset", t.asset) for where, _, t in self.textures() if isinstance(t, ImageTexture) and t.asset]
+        refs += [(f"{where}.asset", x.asset) for where, _, x in self.environment_images() if x.asset]
         return refs
 
     def textures(self) -> list[tuple[str, tuple, Texture]]:
@@ -132,8 +147,10 @@ class Scene(ContractModel):
         return out
 
     def texture_file_refs(self) -> list[tuple[str, tuple, str]]:
-        """(path in the scene, key path in its JSON, file) of every image texture named by file."""
-        return [(w, k, t.file) for w, k, t in self.textures() if isinstance(t, ImageTexture) and t.file]
+        """(path in the scene, key path in its JSON, file) of every image texture named by file, and of the
+        environment map's image (its `format` beside `file` as a texture's)."""
+        out = [(w, k, t.file) for w, k, t in self.textures() if isinstance(t, ImageTexture) and t.file]
+        return out + [(w, k, x.file) for w, k, x in self.environment_images() if x.file]
 
     def file_refs(self) -> list[tuple[int, str]]:
         """(shape index, path) of every mesh the scene names by file (the volume's: `volume_file_ref`)."""
@@ -148,6 +165,28 @@ class Scene(ContractModel):
 
     def sha256(self) -> str:
         return hashlib.sha256(self.canonical_json().encode()).hexdigest()
+
+
+# What each integrator does not draw: (light type, what the message calls it) per integrator.
+_UNSUPPORTED_LIGHTS = {
+    "photon": ((SpotLight, "spot lights"), (DirectionalLight, "directional lights")),
+    "volume": ((SpotLight, "spot lights"), (DirectionalLight, "directional lights")),
+}
+_ENVMAP_INTEGRATORS = ("path",)  # the integrators that look an environment image up
+
+
+def unsupported_lights(scene: Scene) -> list[tuple[tuple, str]]:
+    """The lights the scene's integrator cannot draw, each named with the integrator (every
+    camera type is drawn by every integrator: kernels/camera/camera.cl)."""
+    kind = scene.integrator.type
+    out = []
+    for i, light in enumerate(scene.lights):
+        for cls, what in _UNSUPPORTED_LIGHTS.get(kind, ()):
+            if isinstance(light, cls):
+                out.append(((f"lights[{i}]",), f"integrator.type {kind}: {what} are not supported"))
+        if isinstance(light, EnvironmentLight) and light.has_image and kind not in _ENVMAP_INTEGRATORS:
+            out.append(((f"lights[{i}]",), f"integrator.type {kind}: environment map lights are not supported"))
+    return out
 
 
 def validate_scene(data: Any, limits: Limits = DEFAULT_LIMITS) -> Scene:

@@ -80,8 +80,11 @@ def srgb_to_linear(c: np.ndarray) -> np.ndarray:
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
 
 
-def load_texture(data: bytes | Path, format: str, colorspace: str = "auto", max_texels: int | None = None) -> np.ndarray:
-    """The image as linear RGB, float32 (height, width, 3); ``data`` is its bytes or a file."""
+def load_texture(
+    data: bytes | Path, format: str, colorspace: str = "auto", max_texels: int | None = None, clamp: bool = True
+) -> np.ndarray:
+    """The image as linear RGB, float32 (height, width, 3); ``data`` is its bytes or a file. ``clamp``
+    False keeps values outside [0, 1] but negatives (an HDR environment map's radiance)."""
     import OpenImageIO as oiio
 
     def read(path: str) -> tuple[np.ndarray, bool]:
@@ -110,7 +113,7 @@ def load_texture(data: bytes | Path, format: str, colorspace: str = "auto", max_
         px = np.repeat(px, 3, axis=2)
     elif px.shape[2] == 2:  # grey + alpha
         px = np.repeat(px[..., :1], 3, axis=2)
-    px = np.clip(px, 0.0, 1.0)
+    px = np.clip(px, 0.0, 1.0) if clamp else np.maximum(px, 0.0)
     if colorspace == "srgb" or (colorspace == "auto" and integer):
         px = srgb_to_linear(px)
     return np.ascontiguousarray(px, np.float32)
