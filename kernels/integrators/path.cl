@@ -27,6 +27,14 @@
 #include "sampling/sobol_owen.cl"
 #include "integrators/packet_trace.cl"
 
+// PATH_BSDF_ONLY (tests): BSDF sampling alone, no light sampling and no MIS: an
+// estimator independent of the light-sampling code, that the full one must agree with.
+#ifdef PATH_BSDF_ONLY
+#define PATH_NEE 0
+#else
+#define PATH_NEE 1
+#endif
+
 inline lf power_heuristic(lf a, lf b) {
     lf a2 = a * a, b2 = b * b;
     return (a2 + b2) > 0.0f ? a2 / (a2 + b2) : LF(0.0f);
@@ -223,7 +231,7 @@ __kernel void path_trace(
                     Le = envmap_eval(&env_img, d);
                     lpdf = env_pmf * envmap_pdf(&env_img, d);
                 }
-                const lf w = prev_delta ? LF(1.0f) : power_heuristic(prev_pdf, lpdf);
+                const lf w = (prev_delta | LMASK(!PATH_NEE)) ? LF(1.0f) : power_heuristic(prev_pdf, lpdf);
                 L = v3_sel(miss, v3_add(L, v3_scale(v3_mul(beta, Le), w)), L);
             }
         }
@@ -247,7 +255,7 @@ __kernel void path_trace(
             const li emits = hit & v3_any_positive(Le);
             if (lany(emits)) {
                 lf w = LF(1.0f);
-                const li mis = emits & !prev_delta & (s.light >= 0);
+                const li mis = emits & !prev_delta & (s.light >= 0) & LMASK(PATH_NEE);
                 if (lany(mis))
                     w = mis ? power_heuristic(prev_pdf, light_pdf_at(&sd, mis ? s.light : LI(0), prev_p, s.p, s.ng)) : w;
                 L = v3_sel(emits, v3_add(L, v3_scale(v3_mul(beta, Le), w)), L);
@@ -277,7 +285,7 @@ __kernel void path_trace(
 
             const VertexSamples u = sampler_vertex(&smp, depth);
             // 2. Next-event estimation (not for delta BSDFs: they cannot meet a sampled direction).
-            const li nee = live & !material_is_delta(&m) & LMASK(sd.n_lights > 0);
+            const li nee = live & !material_is_delta(&m) & LMASK(PATH_NEE && sd.n_lights > 0);
             if (lany(nee)) {
                 LightSample ls;
                 lv3 wi_l, f, so, sdir;
