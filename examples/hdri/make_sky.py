@@ -27,8 +27,8 @@ import numpy as np
 
 SUN_ELEVATION_DEG = 35.0
 SUN_U = 0.62
-SUN_RADIUS_DEG = 3.0
-SUN_RADIANCE = (900.0, 820.0, 700.0)
+SUN_RADIUS_DEG = 5.0
+SUN_RADIANCE = (320.0, 290.0, 250.0)
 
 
 def sky(width: int = 256, height: int = 128) -> np.ndarray:
