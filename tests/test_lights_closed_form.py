@@ -246,3 +246,39 @@ def test_soft_sun_shadow_has_a_penumbra_and_the_hard_one_none():
     assert hard[:10].max() < 1e-6 and hard[-10:].min() > 0.99 * full
     assert partial(hard) <= 1
     assert 6 <= partial(soft) <= 12
+
+
+@pytest.mark.parametrize("kind", ["spot", "directional"])
+def test_the_photon_mapper_draws_spot_and_directional_lights_in_closed_form(kind):
+    """Direct light carried by photons alone (``direct_lighting: photons``): the density estimate
+    of the floor's irradiance is the closed form (the emission's directions and powers are right)."""
+    h, I, cutoff, beam, E, tilt = 1.5, 5.0, 40.0, 25.0, 2.0, math.radians(30)
+    if kind == "spot":
+        light = {"type": "spot", "position": [0, h, 0], "direction": [0, -1, 0], "intensity": I, "cutoff_angle": cutoff, "beam_width": beam}
+    else:
+        light = {"type": "directional", "direction": [math.sin(tilt), -math.cos(tilt), 0.0], "irradiance": E}
+    d = floor_scene([light], width=24, film=3.0)
+    d["shapes"][0]["transform"] = [{"scale": 2.0}, {"rotate_x": -90}]  # a small floor: few photons miss it
+    d["integrator"] = {
+        "type": "photon",
+        "spp": 4,
+        "photons": 400_000,
+        "nearest": 64,
+        "max_depth": 1,
+        "direct_lighting": "photons",
+        "radius": 0.08,
+    }
+    rgba = render(d)
+    p = floor_points(24, 3.0)
+    if kind == "spot":
+        d2 = p[..., 0] ** 2 + p[..., 1] ** 2 + h * h
+        cos_t = h / np.sqrt(d2)
+        expected = (RHO / math.pi * I * mitsuba_spot_falloff(cos_t, cutoff, beam) * cos_t / d2).mean(axis=-1)
+        inner = np.degrees(np.arccos(h / np.sqrt(d2.mean(axis=-1)))) < beam - 3  # away from the falloff's kink (blurred)
+    else:
+        expected = np.full((24, 24), RHO / math.pi * E * math.cos(tilt))
+        inner = np.ones((24, 24), bool)
+        inner[[0, -1], :] = inner[:, [0, -1]] = False
+    rel = np.abs(rgba[..., 0] - expected)[inner] / expected[inner]
+    assert inner.sum() > 50
+    assert rel.mean() < 0.03, rel.mean()

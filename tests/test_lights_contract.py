@@ -1,12 +1,16 @@
 """The contract of the new lights and cameras: what it takes, and what it refuses with the field named.
 
 Each integrator draws the lights it can, or the scene is refused before any
-worker sees it: ``lights[0]: integrator.type photon: spot lights are not
-supported``. Over real HTTP too (the API's 422), with an uploaded environment
+worker sees it: ``lights[0]: integrator.type volume: spot lights are not
+supported`` (the photon mapper draws spot and directional lights, not an
+environment image; the volume compositor none of the three). Over real HTTP too (the API's 422), with an uploaded environment
 image checked as a worker reads it.
 """
 
 from __future__ import annotations
+
+import json
+from pathlib import Path
 
 import httpx
 import numpy as np
@@ -31,16 +35,27 @@ SUN = {"type": "directional", "direction": [0, -1, 0], "irradiance": 2.0}
 SKY = {"type": "environment", "file": "sky.exr"}
 
 
+def test_the_photon_mapper_refuses_an_environment_image():
+    d = scene([BALL], lights=[{"type": "point", "position": [0, 3, 0], "intensity": 1.0}, SKY])
+    d["integrator"] = {"type": "photon", "spp": 4}
+    assert "lights[1]: integrator.type photon: environment map lights are not supported" in errors(d)
+
+
 @pytest.mark.parametrize(
     "light, what",
     [(SPOT, "spot lights"), (SUN, "directional lights"), (SKY, "environment map lights")],
     ids=["spot", "directional", "envmap"],
 )
-def test_the_photon_mapper_refuses_the_lights_it_does_not_draw(light, what):
-    d = scene([BALL], lights=[{"type": "point", "position": [0, 3, 0], "intensity": 1.0}, light])
+def test_the_volume_compositor_refuses_the_lights_it_does_not_draw(light, what):
+    d = json.loads((Path(__file__).resolve().parents[1] / "examples" / "volume-shells.json").read_text())
+    d["lights"] = [light]
+    assert f"lights[0]: integrator.type volume: {what} are not supported" in str(errors(d))
+
+
+def test_the_photon_mapper_takes_spot_and_directional_lights():
+    d = scene([BALL], lights=[SPOT, SUN])
     d["integrator"] = {"type": "photon", "spp": 4}
-    msgs = errors(d)
-    assert f"lights[1]: integrator.type photon: {what} are not supported" in str(msgs)
+    validate_scene(d)
 
 
 def test_the_path_tracer_takes_every_light_and_a_constant_environment_stays_for_all():
@@ -127,10 +142,10 @@ def http(api_farm):  # noqa: F811
 def test_api_refuses_an_unsupported_light_for_the_integrator_with_422(http):
     d = tiny_scene()
     d["integrator"] = {"type": "photon", "spp": 4}
-    d["lights"] = [SPOT]
+    d["lights"] = [{"type": "environment", "asset": "ab" * 32, "format": "exr"}]
     r = http.post("/v1/jobs", json=d)
     assert r.status_code == 422
-    assert "lights[0]: integrator.type photon: spot lights are not supported" in r.json()["errors"]
+    assert "lights[0]: integrator.type photon: environment map lights are not supported" in r.json()["errors"]
 
 
 def test_api_checks_the_environment_image_asset(http):
@@ -146,3 +161,26 @@ def test_api_checks_the_environment_image_asset(http):
     assert any(e.startswith("lights[0].file: a farm scene names environment images by asset sha256") for e in r.json()["errors"])
     d["lights"] = [{"type": "environment", "asset": good, "format": "exr"}]
     assert http.post("/v1/jobs", json=d).status_code in (200, 201, 202)
+
+
+def test_the_cli_uploads_the_environment_image_a_scene_names_by_file(api_farm, tmp_path, http):  # noqa: F811
+    import OpenImageIO as oiio
+
+    from service.client import prepare_scene
+    from service.scene.limits import DEFAULT_LIMITS
+
+    out = oiio.ImageOutput.create(str(tmp_path / "sky.hdr"))
+    out.open(str(tmp_path / "sky.hdr"), oiio.ImageSpec(16, 8, 3, oiio.FLOAT))
+    out.write_image(np.full((8, 16, 3), 3.0, np.float32))
+    out.close()
+    d = tiny_scene()
+    d["lights"] = [{"type": "environment", "file": "sky.hdr", "rotation": [{"rotate_y": 30}]}]
+    sent = prepare_scene(d, tmp_path, api_farm.client, DEFAULT_LIMITS)
+    light = sent["lights"][0]
+    assert "file" not in light and light["format"] == "hdr" and len(light["asset"]) == 64
+    assert http.head(f"/v1/assets/{light['asset']}").status_code == 200
+    assert http.post("/v1/jobs", json=sent).status_code in (200, 201, 202)
+    # a file outside the scene's folder is refused, the field named
+    d["lights"] = [{"type": "environment", "file": "../elsewhere.exr"}]
+    with pytest.raises(Exception, match=r"lights\[0\]\.file"):
+        prepare_scene(d, tmp_path, api_farm.client, DEFAULT_LIMITS)

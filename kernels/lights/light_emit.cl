@@ -5,10 +5,15 @@
 //                     (either side with probability 1/2 when two-sided)
 //   sphere emitter    uniform point on the sphere, cosine-weighted about the normal
 //   point light       uniform direction
+//   spot light        uniform direction in its cutoff cone (pdf 1 / (2 pi (1 - cos cutoff))),
+//                     power times the falloff of that direction
+//   directional       its direction (or one in its cone of angular radius), origin on the
+//                     disk of the scene's bounding sphere perpendicular to it, upstream
 //   environment       uniform direction d, origin on the disk of the scene's bounding
 //                     sphere (radius R) perpendicular to d, upstream of the scene
 // and the photon carries power Phi = Le cos / (pmf * p_A * p_omega): for an area
-// light Le * A * pi (x2 two-sided) / pmf, for a point light 4 pi I / pmf, for the
+// light Le * A * pi (x2 two-sided) / pmf, for a point light 4 pi I / pmf, for a spot
+// I falloff 2 pi (1 - cos cutoff) / pmf, for a directional light E pi R^2 / pmf, for the
 // environment 4 pi * pi R^2 * L / pmf. The caller divides by the photon count.
 #ifndef LIGHTS_LIGHT_EMIT_CL
 #define LIGHTS_LIGHT_EMIT_CL
@@ -37,6 +42,26 @@ inline int light_emit(const SceneData* sd, float u_sel, float2 u_pos, float2 u_d
         ph->o = sd->lights[LIGHT_REC_FLOAT4S * light + LIGHT_REC_POSITION / 4].xyz;
         ph->d = square_to_uniform_sphere(u_dir);
         ph->power = c.xyz * (4.0f * PI_F / pmf);
+        return 1;
+    }
+    if (type == LIGHT_SPOT || type == LIGHT_DIRECTIONAL) {
+        float4 pc = sd->lights[LIGHT_REC_FLOAT4S * light + LIGHT_REC_POSITION / 4];   // position, cos_outer
+        float4 dc = sd->lights[LIGHT_REC_FLOAT4S * light + LIGHT_REC_DIRECTION / 4];  // axis, cos_inner
+        float3 t, b;
+        onb_from_normal(dc.xyz, &t, &b);
+        float3 w = square_to_uniform_cone(u_dir, pc.w);
+        float3 d = pc.w < 1.0f ? to_world(w, t, b, dc.xyz) : dc.xyz;
+        ph->d = d;
+        if (type == LIGHT_SPOT) {
+            ph->o = pc.xyz;
+            ph->power = c.xyz * (spot_falloff(w.z, pc.w, dc.w) * TWO_PI_F * (1.0f - pc.w) / pmf);
+        } else {
+            float3 dt, db;
+            onb_from_normal(d, &dt, &db);
+            float2 disk = square_to_disk(u_pos) * scene_radius;
+            ph->o = scene_center - d * (scene_radius * 1.001f) + disk.x * dt + disk.y * db;
+            ph->power = c.xyz * (PI_F * scene_radius * scene_radius / pmf);
+        }
         return 1;
     }
     if (type == LIGHT_ENVIRONMENT) {

@@ -169,7 +169,6 @@ class Scene(ContractModel):
 
 # What each integrator does not draw: (light type, what the message calls it) per integrator.
 _UNSUPPORTED_LIGHTS = {
-    "photon": ((SpotLight, "spot lights"), (DirectionalLight, "directional lights")),
     "volume": ((SpotLight, "spot lights"), (DirectionalLight, "directional lights")),
 }
 _ENVMAP_INTEGRATORS = ("path",)  # the integrators that look an environment image up
