@@ -24,8 +24,8 @@ from tests.scenes import camera, scene
 from worker.render import render_frame
 
 
-def render(d, tile_size=None):
-    image, _ = render_frame(validate_scene(d), tile_size=tile_size)
+def render(d, tile_size=None, assets=None):
+    image, _ = render_frame(validate_scene(d), assets, tile_size=tile_size)
     return image
 
 
@@ -156,3 +156,36 @@ def test_focus_on_a_point_is_its_distance_along_the_view():
         [checker_plane(4.0)],
     )
     assert validate_scene(d).camera.focus_depth() == pytest.approx(4.0)
+
+
+def test_the_photon_mapper_and_the_volume_compositor_take_the_same_cameras():
+    """Every integrator starts its camera paths in kernels/camera/camera.cl: the photon mapper's
+    orthographic image of the box is the path tracer's rectangle; a thin lens blurs the volume
+    compositor's picture and focuses it like the path tracer's pinhole does."""
+    d = box_scene(ORTHO)
+    d["integrator"] = {"type": "photon", "spp": 4, "photons": 2000}
+    want = np.zeros((64, 64), bool)
+    want[28:52, 16:40] = True
+    np.testing.assert_array_equal(render(d).rgba[..., 0] > 0.5, want)
+
+    import json
+    from pathlib import Path
+
+    from worker.assets import AssetSource
+
+    examples = Path(__file__).resolve().parents[1] / "examples"
+    vol = json.loads((examples / "volume-shells.json").read_text())
+    vol["film"].update(width=32, height=32, tile_size=32)
+    vol["integrator"]["spp"] = 16
+    eye, target = vol["camera"]["eye"], vol["camera"]["target"]
+    dist = float(np.linalg.norm(np.subtract(target, eye)))
+    assets = AssetSource(examples)
+
+    def lens(aperture, focus):
+        return render(
+            dict(vol, camera=dict(vol["camera"], type="thin_lens", aperture_radius=aperture, focus_distance=focus)), assets=assets
+        ).rgba
+
+    pin = render(vol, assets=assets).rgba[..., :3]
+    focused, blurred = lens(0.02 * dist, dist), lens(0.1 * dist, 0.3 * dist)
+    assert np.abs(focused[..., :3] - pin).mean() < np.abs(blurred[..., :3] - pin).mean() / 3

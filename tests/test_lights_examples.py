@@ -14,8 +14,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from farm_fixtures import assert_same_image
 
-from tests.test_cli import clfarm
+from tests.test_cli import clfarm, reference
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -45,3 +46,26 @@ def test_the_committed_sky_is_what_its_script_writes():
     # the sun holds most of the light: the case importance sampling exists for
     lum = committed @ [0.2126, 0.7152, 0.0722] * np.sin(np.pi * (np.arange(128) + 0.5) / 128)[:, None]
     assert lum[lum > 100].sum() > 0.4 * lum.sum()
+
+
+def test_a_farm_renders_an_environment_map_the_cli_uploaded(tmp_path):
+    """`clfarm render` with no farm running: a temporary farm, the sky uploaded as an asset and
+    decoded by a worker; the image equals the in-process render's."""
+    import json
+
+    (tmp_path / "skies").mkdir()
+    spec = importlib.util.spec_from_file_location("make_sky", EXAMPLES / "hdri" / "make_sky.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.write_exr(tmp_path / "skies" / "sky.exr", mod.sky(64, 32), half=False)
+    d = json.loads((EXAMPLES / "hdri.json").read_text())
+    d["film"].update(width=48, height=32, tile_size=16)
+    d["integrator"]["spp"] = 4
+    d["lights"][0]["file"] = "skies/sky.exr"
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(d))
+    out = tmp_path / "out.exr"
+    r = clfarm("render", path, "-o", out, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "temporary local farm" in r.stderr
+    assert_same_image(out, reference(path))
