@@ -10,6 +10,10 @@ each JSON in process and compares. `to_mitsuba` is the mapping, field by field: 
 scene format was made to match Mitsuba's conventions (the envmap's orientation, the
 spot's falloff, the directional light's irradiance, the thin lens, the orthographic
 film of a to_world scale), so no number changes on the way.
+``--speed NAME`` instead times the scene NAME (at its JSON's spp) with clfarm's path
+tracer and Mitsuba's scalar_rgb and llvm_ad_rgb (where a libLLVM is found: the
+candidates of bench/pathtrace.py), after a warm-up each, and prints Msamples per
+second and per CPU-second (this process's, PoCL's and Dr.Jit's threads included).
 Needs the ``bench`` extra (``pip install -e '.[bench]'``).
 """
 
@@ -195,12 +199,87 @@ def render(name: str, spp: int, variant: str = "scalar_rgb") -> tuple[np.ndarray
     return img, time.perf_counter() - t0
 
 
+def _cpu() -> float:
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def time_one(name: str, renderer: str) -> tuple[float, float]:
+    """(wall, CPU) seconds of one render of scene NAME by `renderer` (clfarm, scalar_rgb or
+    llvm_ad_rgb), after a warm-up render."""
+    import os
+
+    d = copy.deepcopy(SCENES[name])
+    spp = d["integrator"]["spp"]
+    if renderer == "clfarm":
+        from service.scene import validate_scene
+        from worker.assets import AssetSource
+        from worker.render import render_frame
+
+        warm = copy.deepcopy(d)
+        warm["integrator"]["spp"] = 1
+        render_frame(validate_scene(warm), AssetSource(OUT))
+        t0, c0 = time.perf_counter(), _cpu()
+        render_frame(validate_scene(d), AssetSource(OUT))
+        return time.perf_counter() - t0, _cpu() - c0
+    from bench.pathtrace import LLVM_CANDIDATES
+
+    if renderer.startswith("llvm"):
+        lib = next((p for p in LLVM_CANDIDATES if os.path.exists(p)), None)
+        if lib is None:
+            raise SystemExit("no libLLVM found")
+        os.environ.setdefault("DRJIT_LIBLLVM_PATH", lib)
+    import mitsuba as mi
+
+    mi.set_variant(renderer)
+    scene = mi.load_dict(to_mitsuba(d, OUT))
+    np.array(mi.render(scene, spp=1))  # warm-up (the JIT for llvm)
+    t0, c0 = time.perf_counter(), _cpu()
+    np.array(mi.render(scene, spp=spp))
+    return time.perf_counter() - t0, _cpu() - c0
+
+
+def speed(name: str) -> None:
+    """Each renderer in its own process (PoCL's LLVM and Dr.Jit's do not share one)."""
+    import os
+    import subprocess
+    import sys
+
+    d = SCENES[name]
+    n = d["film"]["width"] * d["film"]["height"] * d["integrator"]["spp"]
+    print(f"{name}: {n / 1e6:.2f} M samples ({d['integrator']['spp']} spp)")
+    print(f"{'renderer':<22}{'wall s':>8}{'Ms/s':>8}{'Ms/CPU-s':>10}")
+    for renderer in ("clfarm", "scalar_rgb", "llvm_ad_rgb"):
+        proc = subprocess.run(
+            [sys.executable, "-m", "bench.mitsuba_light_camera_references", "--time-one", name, renderer],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            env={**os.environ, "OPENBLAS_NUM_THREADS": "1"},
+        )
+        if proc.returncode != 0:
+            print(f"{renderer:<22} failed: {(proc.stderr.strip().splitlines() or ['?'])[-1][:80]}")
+            continue
+        wall, cpu = json.loads(proc.stdout.strip().splitlines()[-1])
+        print(f"{renderer:<22}{wall:8.2f}{n / wall / 1e6:8.3f}{n / cpu / 1e6:10.3f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--spp", type=int, default=2048)
     ap.add_argument("--variant", default="scalar_rgb")
     ap.add_argument("--only", nargs="*", default=list(SCENES))
+    ap.add_argument("--speed", metavar="NAME", choices=list(SCENES), help="time NAME with both renderers instead")
+    ap.add_argument("--time-one", nargs=2, metavar=("NAME", "RENDERER"), help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.time_one:
+        print(json.dumps(time_one(*args.time_one)))
+        return
+    if args.speed:
+        speed(args.speed)
+        return
     import OpenImageIO as oiio
 
     OUT.mkdir(parents=True, exist_ok=True)

@@ -92,9 +92,9 @@ class AssetChecks:
                     texels += fact.count
         for where, _, light in scene.environment_images():  # decoded as HDR radiance: any float values
             if light.asset:
-                image_format = light.format or "exr"
+                env_format: str = light.format or "exr"
                 fact = self._fact(
-                    f"{where}.asset", light.asset, ("image", image_format), errors, partial(self._image, fmt=image_format), may_use
+                    f"{where}.asset", light.asset, ("image", env_format), errors, partial(self._image, fmt=env_format), may_use
                 )
                 texels += fact.count if fact else 0
         limit = self.limits.max_triangles

@@ -407,9 +407,9 @@ def environment_image(scene: Scene, assets: AssetSource, max_texels: int) -> np.
     from .texture_atlas import TextureLimitError
 
     where = next(w for w, _, _ in scene.environment_images())
-    data = assets.file_bytes(env.file) if env.file else assets.asset_bytes(env.asset)
+    data = assets.file_bytes(env.file) if env.file else assets.asset_bytes(str(env.asset))
     try:
-        image = load_texture(data, env.format, "linear", max_texels=max_texels, clamp=False)
+        image = load_texture(data, str(env.format), "linear", max_texels=max_texels, clamp=False)
     except ValueError as e:
         raise TextureLimitError(f"{where}: {e}") from None
     return envmap_buffer(image * np.float32(env.scale), env.rotation_matrix())

@@ -150,7 +150,8 @@ class Camera(ContractModel):
         if self.focus_distance is not None:
             return float(self.focus_distance)
         g = np.subtract(self.target, self.eye).astype(np.float64)
-        return float(np.dot(np.subtract(self.focus_on, self.eye), g / np.linalg.norm(g)))
+        focus = np.asarray(self.focus_on, np.float64)
+        return float(np.dot(focus - np.asarray(self.eye, np.float64), g / np.linalg.norm(g)))
 
     def film_size(self, aspect: float) -> tuple[float, float]:
         """The orthographic film's (width, height) in world units, for an image of aspect width / height."""

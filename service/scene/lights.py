@@ -85,7 +85,7 @@ class SpotLight(ContractModel):
     def axis(self) -> np.ndarray:
         if self.direction is not None:
             return _unit(self.direction, "direction")
-        return _unit(np.subtract(self.target, self.position), "target")
+        return _unit(np.asarray(self.target, np.float64) - np.asarray(self.position, np.float64), "target")
 
     def beam(self) -> float:
         return self.beam_width if self.beam_width is not None else 0.75 * self.cutoff_angle
