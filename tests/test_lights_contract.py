@@ -69,7 +69,7 @@ def test_the_path_tracer_takes_every_light_and_a_constant_environment_stays_for_
     "light, message",
     [
         ({**SPOT, "target": [0, 0, 0]}, "give exactly one of direction or target"),
-        ({**SPOT, "direction": None, "target": [0, 3, 0]}, "target: must be a non-zero vector"),
+        ({**SPOT, "direction": None, "target": [0, 3, 0]}, "target: must differ from position"),
         ({**SPOT, "cutoff_angle": 20, "beam_width": 30}, "beam_width: must be at most cutoff_angle"),
         ({**SPOT, "cutoff_angle": 100}, "cutoff_angle"),
         ({**SUN, "direction": [0, 0, 0]}, "direction: must be a non-zero vector"),

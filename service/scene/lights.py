@@ -47,11 +47,11 @@ class PointLight(ContractModel):
     intensity: RGB = Field(description="radiant intensity in W·sr⁻¹, linear RGB: irradiance I·cos θ / d² at distance d")
 
 
-def _unit(v, name: str) -> np.ndarray:
+def _unit(v, name: str, why: str = "must be a non-zero vector") -> np.ndarray:
     a = np.asarray(v, np.float64)
     n = float(np.linalg.norm(a))
     if not n > 1e-12:
-        raise ValueError(f"{name}: must be a non-zero vector")
+        raise ValueError(f"{name}: {why}")
     return a / n
 
 
@@ -85,7 +85,7 @@ class SpotLight(ContractModel):
     def axis(self) -> np.ndarray:
         if self.direction is not None:
             return _unit(self.direction, "direction")
-        return _unit(np.asarray(self.target, np.float64) - np.asarray(self.position, np.float64), "target")
+        return _unit(np.asarray(self.target, np.float64) - np.asarray(self.position, np.float64), "target", "must differ from position")
 
     def beam(self) -> float:
         return self.beam_width if self.beam_width is not None else 0.75 * self.cutoff_angle
