@@ -13,7 +13,12 @@ film of a to_world scale), so no number changes on the way.
 ``--speed NAME`` instead times the scene NAME (at its JSON's spp) with clfarm's path
 tracer and Mitsuba's scalar_rgb and llvm_ad_rgb (where a libLLVM is found: the
 candidates of bench/pathtrace.py), after a warm-up each, and prints Msamples per
-second and per CPU-second (this process's, PoCL's and Dr.Jit's threads included).
+second and per CPU-second (this process's, PoCL's and Dr.Jit's threads included);
+``--speed examples/hdri.json`` times a scene file with clfarm alone (its materials and
+textures are not all mapped to Mitsuba here). Measured here (2 shared cores, PoCL
+3.0-rc2, load ~5): envmap 3.5 Ms/CPU-s vs scalar_rgb 1.0; examples/hdri.json at 64 spp
+1.8-2.0 Ms/CPU-s; llvm_ad_rgb fails to JIT these scenes with the LLVM 15 found here
+("Cannot select: fminimum").
 Needs the ``bench`` extra (``pip install -e '.[bench]'``).
 """
 
@@ -211,7 +216,8 @@ def time_one(name: str, renderer: str) -> tuple[float, float]:
     llvm_ad_rgb), after a warm-up render."""
     import os
 
-    d = copy.deepcopy(SCENES[name])
+    d = copy.deepcopy(SCENES[name]) if name in SCENES else json.loads(Path(name).read_text())
+    base = OUT if name in SCENES else Path(name).resolve().parent
     spp = d["integrator"]["spp"]
     if renderer == "clfarm":
         from service.scene import validate_scene
@@ -220,9 +226,9 @@ def time_one(name: str, renderer: str) -> tuple[float, float]:
 
         warm = copy.deepcopy(d)
         warm["integrator"]["spp"] = 1
-        render_frame(validate_scene(warm), AssetSource(OUT))
+        render_frame(validate_scene(warm), AssetSource(base))
         t0, c0 = time.perf_counter(), _cpu()
-        render_frame(validate_scene(d), AssetSource(OUT))
+        render_frame(validate_scene(d), AssetSource(base))
         return time.perf_counter() - t0, _cpu() - c0
     from bench.pathtrace import LLVM_CANDIDATES
 
@@ -247,11 +253,11 @@ def speed(name: str) -> None:
     import subprocess
     import sys
 
-    d = SCENES[name]
+    d = SCENES[name] if name in SCENES else json.loads(Path(name).read_text())
     n = d["film"]["width"] * d["film"]["height"] * d["integrator"]["spp"]
     print(f"{name}: {n / 1e6:.2f} M samples ({d['integrator']['spp']} spp)")
     print(f"{'renderer':<22}{'wall s':>8}{'Ms/s':>8}{'Ms/CPU-s':>10}")
-    for renderer in ("clfarm", "scalar_rgb", "llvm_ad_rgb"):
+    for renderer in ("clfarm", "scalar_rgb", "llvm_ad_rgb") if name in SCENES else ("clfarm",):
         proc = subprocess.run(
             [sys.executable, "-m", "bench.mitsuba_light_camera_references", "--time-one", name, renderer],
             cwd=ROOT,
@@ -271,7 +277,7 @@ def main() -> None:
     ap.add_argument("--spp", type=int, default=2048)
     ap.add_argument("--variant", default="scalar_rgb")
     ap.add_argument("--only", nargs="*", default=list(SCENES))
-    ap.add_argument("--speed", metavar="NAME", choices=list(SCENES), help="time NAME with both renderers instead")
+    ap.add_argument("--speed", metavar="NAME", help="time NAME (or a scene file, clfarm only) with both renderers instead")
     ap.add_argument("--time-one", nargs=2, metavar=("NAME", "RENDERER"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.time_one:
