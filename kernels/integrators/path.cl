@@ -23,9 +23,17 @@
 #include "core/lanes.cl"
 #include "scene/scene_data.cl"
 #include "lights/light.cl"
-#include "camera/pinhole.cl"
+#include "camera/camera.cl"
 #include "sampling/sobol_owen.cl"
 #include "integrators/packet_trace.cl"
+
+// PATH_BSDF_ONLY (tests): BSDF sampling alone, no light sampling and no MIS: an
+// estimator independent of the light-sampling code, that the full one must agree with.
+#ifdef PATH_BSDF_ONLY
+#define PATH_NEE 0
+#else
+#define PATH_NEE 1
+#endif
 
 inline lf power_heuristic(lf a, lf b) {
     lf a2 = a * a, b2 = b * b;
@@ -130,11 +138,13 @@ __kernel void path_trace(
     const int end = min(n_items, base + LANES * rounds);
     const SceneGeometry geo = scene_geometry(GEOMETRY_PARAMS_ARGS);
     SceneData sd = scene_data(SCENE_DATA_PARAMS_ARGS);
-    const Camera cam = camera_make(cam_origin, cam_right, cam_up, cam_forward, film_w, film_h);
+    const Camera cam = camera_of(CAMERA_PARAMS_ARGS);
     const float depth_scale = 1.0f / __builtin_sqrtf(dot(cam.forward, cam.forward));
     const float3 env_Le = environment_radiance(&sd);
-    const int env_on = env_Le.x > 0.0f || env_Le.y > 0.0f || env_Le.z > 0.0f;
     const float env_pdf = environment_pdf(&sd);
+    const Envmap env_img = environment_image(&sd);   // width 0: none (a constant environment, or none)
+    const float env_pmf = environment_pmf(&sd);
+    const int env_on = env_Le.x > 0.0f || env_Le.y > 0.0f || env_Le.z > 0.0f || env_img.width > 0;
     // The ray cone of a pixel (texture level of detail): its spread angle per unit length.
     const float cone_angle = 2.0f * __builtin_sqrtf(dot(cam.up, cam.up)) / (float)film_h;
 
@@ -172,17 +182,17 @@ __kernel void path_trace(
             const li start = (LANE_BITS & take) != 0;
             {
                 Sampler s2;
-                lv3 dir;
+                lv3 org, dir;
                 const lv2 film = camera_path_start(&cam, start ? item : LI(base), tile_x0, tile_y0, tile_w, tile_h,
-                                                   sample0, film_w, seed, sampler_kind, 1, &s2, &dir);
+                                                   sample0, film_w, seed, sampler_kind, 1, &s2, &org, &dir);
                 smp.pixel = start ? s2.pixel : smp.pixel;
                 smp.key = start ? s2.key : smp.key;
                 smp.skey = start ? s2.skey : smp.skey;
                 smp.index = start ? s2.index : smp.index;
                 smp.rindex = start ? s2.rindex : smp.rindex;
-                o = v3_sel(start, v3_uni(cam.origin), o);
+                o = v3_sel(start, org, o);
                 d = v3_sel(start, dir, d);
-                prev_p = v3_sel(start, v3_uni(cam.origin), prev_p);
+                prev_p = v3_sel(start, org, prev_p);
                 L = v3_sel(start, v3_splat(LF(0.0f)), L);
                 beta = v3_sel(start, v3_splat(LF(1.0f)), beta);
                 coverage = start ? LF(0.0f) : coverage;
@@ -214,8 +224,15 @@ __kernel void path_trace(
         if (env_on) {
             const li miss = done;
             if (lany(miss)) {
-                const lf w = prev_delta ? LF(1.0f) : power_heuristic(prev_pdf, LF(env_pdf));
-                L = v3_sel(miss, v3_add(L, v3_scale(v3_mul(beta, v3_uni(env_Le)), w)), L);
+                // the radiance and light-sampling pdf of the direction the path left along
+                lv3 Le = v3_uni(env_Le);
+                lf lpdf = LF(env_pdf);
+                if (env_img.width > 0) {
+                    Le = envmap_eval(&env_img, d);
+                    lpdf = env_pmf * envmap_pdf(&env_img, d);
+                }
+                const lf w = (prev_delta | LMASK(!PATH_NEE)) ? LF(1.0f) : power_heuristic(prev_pdf, lpdf);
+                L = v3_sel(miss, v3_add(L, v3_scale(v3_mul(beta, Le), w)), L);
             }
         }
         li live = hit;   // lanes whose path goes on past this vertex
@@ -238,7 +255,7 @@ __kernel void path_trace(
             const li emits = hit & v3_any_positive(Le);
             if (lany(emits)) {
                 lf w = LF(1.0f);
-                const li mis = emits & !prev_delta & (s.light >= 0);
+                const li mis = emits & !prev_delta & (s.light >= 0) & LMASK(PATH_NEE);
                 if (lany(mis))
                     w = mis ? power_heuristic(prev_pdf, light_pdf_at(&sd, mis ? s.light : LI(0), prev_p, s.p, s.ng)) : w;
                 L = v3_sel(emits, v3_add(L, v3_scale(v3_mul(beta, Le), w)), L);
@@ -268,7 +285,7 @@ __kernel void path_trace(
 
             const VertexSamples u = sampler_vertex(&smp, depth);
             // 2. Next-event estimation (not for delta BSDFs: they cannot meet a sampled direction).
-            const li nee = live & !material_is_delta(&m) & LMASK(sd.n_lights > 0);
+            const li nee = live & !material_is_delta(&m) & LMASK(PATH_NEE && sd.n_lights > 0);
             if (lany(nee)) {
                 LightSample ls;
                 lv3 wi_l, f, so, sdir;

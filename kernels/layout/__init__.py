@@ -8,6 +8,7 @@ kernel argument list, one module per record family.
 * `lanes`          the lane-table rows (kernels/core/lanes.cl: lane_table)
 * `textures`       texture and mip-level records (kernels/textures/texture_lookup.cl)
 * `film`           reconstruction filter codes, the splat table's shape (kernels/film/)
+* `cameras`        the camera type codes (kernels/camera/camera.cl)
 * `kernel_args`    GEOMETRY_PARAMS, SCENE_DATA_PARAMS: argument lists bound by name
 
 `opencl_prelude()` is the text every program starts with (kernels.source puts it
@@ -22,7 +23,7 @@ from __future__ import annotations
 
 from functools import cache
 
-from . import bvh, film, kernel_args, lanes, lights, materials, scene_records, textures
+from . import bvh, cameras, film, kernel_args, lanes, lights, materials, scene_records, textures
 from .records import Constants, Record, Rows, comment, define_value
 
 FAMILIES = {
@@ -33,6 +34,7 @@ FAMILIES = {
     "lanes": lanes,
     "textures": textures,
     "film": film,
+    "cameras": cameras,
 }
 C_HEADER_PATH = "worker/bvh/bvh_layout.h"
 
