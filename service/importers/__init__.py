@@ -1,0 +1,97 @@
+"""Importers: users' glTF 2.0 and Mitsuba 3 XML scenes → clfarm scenes (the control plane; no OpenCL).
+
+`import_bytes` is the one entry point the CLI and the API share: the format
+(``gltf`` for .gltf/.glb, ``mitsuba`` for .xml), the file's bytes, the
+`sources` source its references are read through (the scene's folder, or
+the job's uploaded files), the farm's `Limits` and the user's `Options`. It
+returns an `ImportResult` (the clfarm scene dict, the files it needs, the
+warnings) or raises `ImportRefused` (a `SceneError`) naming the element.
+
+`write_imported` puts a result in a folder (the scene JSON and its files);
+`import_path` imports a file on this machine. Feature tables: docs/import.md.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ..scene import DEFAULT_LIMITS, Limits
+from .errors import ImportRefused
+from .gltf import import_gltf
+from .mitsuba import import_mitsuba
+from .result import FileEntry, ImportResult, Options, parse_defines, parse_resolution
+from .sources import FolderSource, Source, UploadedSource
+
+FORMATS = {".gltf": "gltf", ".glb": "gltf", ".xml": "mitsuba"}
+
+__all__ = [
+    "FORMATS",
+    "FileEntry",
+    "FolderSource",
+    "ImportRefused",
+    "ImportResult",
+    "Options",
+    "UploadedSource",
+    "format_of",
+    "import_bytes",
+    "import_path",
+    "parse_defines",
+    "parse_resolution",
+    "write_imported",
+]
+
+
+def format_of(path: str | Path) -> str | None:
+    """``gltf`` or ``mitsuba`` for an importable file name, else None (a clfarm scene JSON)."""
+    return FORMATS.get(Path(path).suffix.lower())
+
+
+def import_bytes(
+    fmt: str,
+    data: bytes,
+    label: str,
+    source: Source,
+    limits: Limits = DEFAULT_LIMITS,
+    options: Options | None = None,
+    key: str | None = None,
+) -> ImportResult:
+    options = options or Options()
+    if fmt == "gltf":
+        return import_gltf(data, label, source, limits, options)
+    if fmt == "mitsuba":
+        return import_mitsuba(data, label, source, limits, options, key)
+    raise ImportRefused(f"import.format: '{fmt}' is not gltf or mitsuba")
+
+
+def import_path(path: Path, limits: Limits = DEFAULT_LIMITS, options: Options | None = None) -> tuple[ImportResult, FolderSource]:
+    """Import a file on this machine; its references are confined to its folder."""
+    path = Path(path)
+    fmt = format_of(path)
+    if fmt is None:
+        raise ImportRefused(f"{path}: not a .gltf, .glb or .xml file")
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise FileNotFoundError(f"cannot read {path}: {e.strerror}") from None
+    source = FolderSource(path.parent)
+    return import_bytes(fmt, data, path.name, source, limits, options, key=str(path.resolve())), source
+
+
+def write_imported(result: ImportResult, source: Source, scene_path: Path) -> list[Path]:
+    """Write the scene JSON at ``scene_path`` and every file it needs beside it; returns the files written."""
+    scene_path = Path(scene_path)
+    folder = scene_path.parent
+    folder.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, entry in result.files.items():
+        target = folder / name
+        data = entry.data if entry.data is not None else source.read(entry.source_uri or name, name)
+        if isinstance(source, FolderSource) and entry.source_uri is not None:
+            if source.path(entry.source_uri, name) == target.resolve():
+                continue  # written beside the original: the file is already there
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_bytes(data)
+        written.append(target)
+    scene_path.write_text(json.dumps(result.scene, indent=1) + "\n")
+    return [scene_path, *written]

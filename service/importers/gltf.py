@@ -1,0 +1,546 @@
+"""glTF 2.0 (``.gltf`` with its files, or ``.glb``) → a clfarm scene.
+
+pygltflib parses the container (the GLB's chunks, the JSON); everything after
+works on the parsed JSON document. In order:
+
+1. ``asset.version`` must be 2.x; every name in ``extensionsRequired`` must be
+   one of `SUPPORTED_EXTENSIONS` (others are refused, named).
+2. The scene's node tree is walked (the ``scene``, else the first): indices
+   checked, a node with two parents or a cycle refused, depth bounded. Local
+   matrices are T·R·S or the column-major ``matrix``.
+3. Every accessor a drawn primitive uses is checked against its buffer view
+   and buffer and the counts against the limits (``max_triangles`` over all
+   instances, ``max_inline_vertices`` per primitive, ``max_shapes``) —
+   `gltf_checks` — before any buffer is read or any accessor decoded.
+4. Each primitive instance becomes an inline ``mesh`` in world space:
+   positions, normals (the inverse transpose), TEXCOORD_0 (v flipped to
+   clfarm's v-up convention, KHR_texture_transform of the base colour texture
+   baked in); triangle strips and fans triangulated; a node whose matrix
+   mirrors (negative determinant) has its winding reversed, as glTF says.
+   Points and lines are skipped with a warning; COLOR_0 and TANGENT are not used.
+5. Materials: `gltf_materials` (the mapping table). Images become files
+   beside the scene (a ``.glb``'s or a data: URI's bytes extracted).
+6. The camera: ``--camera NAME`` (a camera's or its node's name), else the
+   first in the tree; orthographic is approximated by a distant narrow
+   perspective camera (warning); none: a camera framing the whole scene.
+7. KHR_lights_punctual, photometric → radiometric at 683 lm/W: a point or
+   spot light of intensity I cd has radiant intensity ``color·I/683`` W/sr; a
+   directional light of E lux has irradiance ``color·E/683`` W/m², rendered
+   as a point light far away (1000 scene radii) of intensity E·d². Spot cones
+   and ``range`` are dropped (warnings). No light at all: a white constant
+   environment (warning).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import posixpath
+import re
+
+import numpy as np
+import pygltflib
+
+from ..scene import Limits
+from .errors import ImportRefused
+from .gltf_checks import Layout, accessor_layout, buffer_bytes, data_uri_bytes, decode_accessor, decode_indices, element
+from .gltf_materials import map_material
+from .result import DEFAULT_FILM, Bounds, FileEntry, ImportResult, Options, apply_options, ensure_light, framing_camera
+from .sources import Source, confine
+
+SUPPORTED_EXTENSIONS = frozenset(
+    {
+        "KHR_lights_punctual",
+        "KHR_materials_emissive_strength",
+        "KHR_materials_ior",
+        "KHR_materials_transmission",
+        "KHR_texture_transform",
+    }
+)
+LUMENS_PER_WATT = 683.0
+MAX_NODE_DEPTH = 128
+FLOAT = (5126,)
+UNORM = (5126, 5121, 5123)
+INDEX = (5121, 5123, 5125)
+MODES = {0: "points", 1: "lines", 2: "line loop", 3: "line strip", 4: "triangles", 5: "triangle strip", 6: "triangle fan"}
+IMAGE_TYPES = {"image/png": "png", "image/jpeg": "jpg"}
+WRAP = {10497: "REPEAT", 33071: "CLAMP_TO_EDGE", 33648: "MIRRORED_REPEAT"}
+
+
+# -- parsing -----------------------------------------------------------------------------
+def parse(data: bytes, label: str) -> tuple[dict, bytes | None]:
+    """(the JSON document, the GLB's BIN chunk or None), through pygltflib."""
+    try:
+        if data[:4] == b"glTF":
+            gltf = pygltflib.GLTF2.load_from_bytes(data)
+            blob = gltf.binary_blob()
+        else:
+            gltf = pygltflib.GLTF2.from_json(data.decode("utf-8"))
+            blob = None
+        doc = json.loads(gltf.to_json())
+    except RecursionError:
+        raise ImportRefused(f"{label}: the glTF JSON is nested too deeply") from None
+    except Exception as e:  # pygltflib raises whatever its parsing meets (struct.error, JSONDecodeError, KeyError...)
+        raise ImportRefused(f"{label}: not a valid glTF 2.0 file ({type(e).__name__}: {e})") from None
+    if not isinstance(doc, dict):
+        raise ImportRefused(f"{label}: the glTF JSON is not an object")
+    return doc, blob
+
+
+def _check_header(doc: dict) -> None:
+    version = str((doc.get("asset") or {}).get("version", ""))
+    if not version.startswith("2"):
+        raise ImportRefused(f"asset.version: '{version}' is not glTF 2.x")
+    required = doc.get("extensionsRequired") or []
+    if not isinstance(required, list):
+        raise ImportRefused("extensionsRequired: must be a list of extension names")
+    for i, name in enumerate(required):
+        if name not in SUPPORTED_EXTENSIONS:
+            raise ImportRefused(
+                f"extensionsRequired[{i}]: the extension '{name}' is not supported (supported: {', '.join(sorted(SUPPORTED_EXTENSIONS))})"
+            )
+
+
+# -- the node tree -------------------------------------------------------------------------
+def _floats(value, n: int, where: str) -> np.ndarray:
+    if not isinstance(value, list) or len(value) != n or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+        raise ImportRefused(f"{where}: must be {n} numbers")
+    arr = np.asarray(value, dtype=np.float64)
+    if not np.all(np.isfinite(arr)):
+        raise ImportRefused(f"{where}: must be finite numbers")
+    return arr
+
+
+def local_matrix(node: dict, where: str) -> np.ndarray:
+    """The node's local matrix: its column-major ``matrix``, or T·R·S."""
+    if "matrix" in node:
+        return _floats(node["matrix"], 16, f"{where}.matrix").reshape(4, 4).T
+    t = _floats(node.get("translation", [0, 0, 0]), 3, f"{where}.translation")
+    x, y, z, w = _floats(node.get("rotation", [0, 0, 0, 1]), 4, f"{where}.rotation")
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if n < 1e-12:
+        raise ImportRefused(f"{where}.rotation: the quaternion is zero")
+    x, y, z, w = x / n, y / n, z / n, w / n
+    s = _floats(node.get("scale", [1, 1, 1]), 3, f"{where}.scale")
+    r = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+    m = np.eye(4)
+    m[:3, :3] = r * s
+    m[:3, 3] = t
+    return m
+
+
+def walk_nodes(doc: dict) -> list[tuple[int, np.ndarray]]:
+    """(node index, world matrix) of every node of the drawn scene, parents before children."""
+    scenes = doc.get("scenes") or []
+    if not scenes:
+        roots = list(range(len(doc.get("nodes") or [])))  # no scene: every node is a root (glTF allows it)
+        children = {c for n in doc.get("nodes") or [] if isinstance(n, dict) for c in (n.get("children") or [])}
+        roots = [r for r in roots if r not in children]
+        where = "nodes"
+    else:
+        s = doc.get("scene", 0)
+        scene = element(doc, "scenes", s, "scene")
+        roots = scene.get("nodes") or []
+        where = f"scenes[{s}].nodes"
+    out: list[tuple[int, np.ndarray]] = []
+    seen: set[int] = set()
+    stack = [(r, np.eye(4), f"{where}[{k}]", 0) for k, r in reversed(list(enumerate(roots)))]
+    while stack:
+        index, parent, ref, depth = stack.pop()
+        node = element(doc, "nodes", index, ref)
+        if index in seen:
+            raise ImportRefused(f"{ref}: node {index} is reached twice (a cycle, or a node with two parents)")
+        if depth > MAX_NODE_DEPTH:
+            raise ImportRefused(f"nodes[{index}]: the node tree is deeper than {MAX_NODE_DEPTH} levels")
+        seen.add(index)
+        world = parent @ local_matrix(node, f"nodes[{index}]")
+        out.append((index, world))
+        kids = node.get("children") or []
+        if not isinstance(kids, list):
+            raise ImportRefused(f"nodes[{index}].children: must be a list of node indices")
+        for k in reversed(range(len(kids))):
+            stack.append((kids[k], world, f"nodes[{index}].children[{k}]", depth + 1))
+    return out
+
+
+# -- the importer -----------------------------------------------------------------------------
+class _GltfImport:
+    def __init__(self, doc: dict, blob: bytes | None, source: Source, limits: Limits, options: Options, label: str):
+        self.doc, self.blob, self.source, self.limits, self.options, self.label = doc, blob, source, limits, options, label
+        self.warnings: list[str] = []
+        self.files: dict[str, FileEntry] = {}
+        self.bounds = Bounds()
+        self.buffers: dict[int, bytes] = {}
+        self.images: dict[int, str] = {}
+
+    def run(self) -> ImportResult:
+        _check_header(self.doc)
+        nodes = walk_nodes(self.doc)
+        plan = self._plan(nodes)  # every check before any decoding
+        for layout in {lay.buffer for item in plan for lay in item[3].values() if lay is not None} - {None}:
+            self.buffers[layout] = buffer_bytes(self.doc, layout, self.blob, self.source.read)
+        materials: dict[str, dict] = {}
+        mapped_cache: dict = {}
+        shapes = []
+        for node_index, world, where, layouts, prim in plan:
+            shape = self._shape(node_index, world, where, layouts, prim, materials, mapped_cache)
+            if shape is not None:
+                shapes.append(shape)
+        scene: dict = {"name": self._name(), "materials": materials, "shapes": shapes, "lights": []}
+        camera, film = self._camera(nodes)
+        scene["camera"], scene["film"] = camera, film
+        scene["lights"] = self._lights(nodes)
+        scene["integrator"] = {"type": "path", "spp": 64, "max_depth": 8}
+        ensure_light(scene, self.warnings, self.label)
+        apply_options(scene, self.options, self.warnings)
+        return ImportResult(scene=scene, files=self.files, warnings=self.warnings)
+
+    def _name(self) -> str:
+        scenes = self.doc.get("scenes") or []
+        s = self.doc.get("scene", 0)
+        if isinstance(s, int) and 0 <= s < len(scenes) and isinstance(scenes[s], dict) and isinstance(scenes[s].get("name"), str):
+            return scenes[s]["name"][:200] or self.label
+        return self.label[:200]
+
+    # -- checks ------------------------------------------------------------------------------
+    def _plan(self, nodes) -> list:
+        """(node, world, where, accessor layouts, primitive) of every drawn primitive, all checked."""
+        limits = self.limits
+        plan, triangles = [], 0
+        for node_index, world in nodes:
+            node = self.doc["nodes"][node_index]
+            if node.get("skin") is not None:
+                self.warnings.append(f"nodes[{node_index}].skin: skinning dropped (the bind pose is rendered)")
+            if node.get("mesh") is None:
+                continue
+            mesh_index = node["mesh"]
+            mesh = element(self.doc, "meshes", mesh_index, f"nodes[{node_index}].mesh")
+            prims = mesh.get("primitives")
+            if not isinstance(prims, list) or not prims:
+                raise ImportRefused(f"meshes[{mesh_index}].primitives: must be a non-empty list")
+            for p, prim in enumerate(prims):
+                where = f"meshes[{mesh_index}].primitives[{p}]"
+                if not isinstance(prim, dict) or not isinstance(prim.get("attributes"), dict):
+                    raise ImportRefused(f"{where}.attributes: must be an object")
+                mode = prim.get("mode", 4)
+                if mode not in MODES:
+                    raise ImportRefused(f"{where}.mode: {mode!r} is not a glTF primitive mode")
+                if mode < 4:
+                    self.warnings.append(f"{where} ({MODES[mode]}): skipped (only triangles are rendered)")
+                    continue
+                if prim.get("targets"):
+                    self.warnings.append(f"{where}.targets: morph targets dropped")
+                if "extensions" in prim and "KHR_draco_mesh_compression" in (prim.get("extensions") or {}):
+                    raise ImportRefused(f"{where}.extensions.KHR_draco_mesh_compression: Draco compression is not supported")
+                attrs = prim["attributes"]
+                if "POSITION" not in attrs:
+                    raise ImportRefused(f"{where}.attributes.POSITION: a primitive needs positions")
+                nv_max = limits.max_inline_vertices
+                layouts: dict[str, Layout | None] = {
+                    "POSITION": accessor_layout(self.doc, attrs["POSITION"], f"{where}.attributes.POSITION", ("VEC3",), FLOAT, nv_max)
+                }
+                nv = layouts["POSITION"].count
+                if "NORMAL" in attrs:
+                    layouts["NORMAL"] = accessor_layout(self.doc, attrs["NORMAL"], f"{where}.attributes.NORMAL", ("VEC3",), FLOAT, nv_max)
+                if "TEXCOORD_0" in attrs:
+                    layouts["TEXCOORD_0"] = accessor_layout(
+                        self.doc, attrs["TEXCOORD_0"], f"{where}.attributes.TEXCOORD_0", ("VEC2",), UNORM, nv_max
+                    )
+                for name, lay in layouts.items():
+                    if lay is not None and lay.count != nv:
+                        raise ImportRefused(f"{where}.attributes.{name}: {lay.count} elements, but POSITION has {nv}")
+                if "COLOR_0" in attrs:
+                    self.warnings.append(f"{where}.attributes.COLOR_0: vertex colours dropped (not supported yet)")
+                if prim.get("indices") is not None:
+                    layouts["indices"] = accessor_layout(
+                        self.doc, prim["indices"], f"{where}.indices", ("SCALAR",), INDEX, 3 * limits.max_triangles
+                    )
+                    n = layouts["indices"].count
+                else:
+                    n = nv
+                tris = n // 3 if mode == 4 else max(n - 2, 0)
+                if tris == 0:
+                    self.warnings.append(f"{where}: no triangles; skipped")
+                    continue
+                triangles += tris
+                if triangles > limits.max_triangles:
+                    raise ImportRefused(
+                        f"{where}: the scene's triangles (all instances) exceed the limit max_triangles={limits.max_triangles}"
+                    )
+                plan.append((node_index, world, where, layouts, prim))
+                if len(plan) > limits.max_shapes:
+                    raise ImportRefused(f"{where}: the scene's primitives (all instances) exceed the limit max_shapes={limits.max_shapes}")
+        return plan
+
+    # -- geometry --------------------------------------------------------------------------
+    def _shape(self, node_index, world, where, layouts, prim, materials, cache) -> dict | None:
+        mode = prim.get("mode", 4)
+        pos = decode_accessor(layouts["POSITION"], self.buffers)
+        nv = len(pos)
+        if "indices" in layouts:
+            idx = decode_indices(layouts["indices"], self.buffers)
+            bad = np.nonzero(idx >= nv)[0]
+            if bad.size:
+                raise ImportRefused(f"{where}.indices: index {int(idx[bad[0]])} at [{int(bad[0])}] is past the {nv} vertices")
+        else:
+            idx = np.arange(nv, dtype=np.int64)
+        tris = triangulate(idx, mode)
+        flip = np.linalg.det(world[:3, :3]) < 0.0
+        if flip:
+            tris = tris[:, [0, 2, 1]]
+        p_world = pos @ world[:3, :3].T + world[:3, 3]
+        bound = self.limits.max_coordinate
+        if not np.all(np.isfinite(p_world)) or np.abs(p_world).max() > bound:
+            raise ImportRefused(f"{where}.attributes.POSITION: world-space positions are beyond the limit max_coordinate={bound}")
+        self.bounds.add(p_world)
+        shape: dict = {"type": "mesh", "name": f"nodes[{node_index}] {where}", "vertices": p_world.tolist(), "indices": tris.tolist()}
+        if "NORMAL" in layouts:
+            n = decode_accessor(layouts["NORMAL"], self.buffers) @ np.linalg.inv(world[:3, :3])
+            length = np.linalg.norm(n, axis=1, keepdims=True)
+            shape["normals"] = np.where(length > 1e-20, n / np.maximum(length, 1e-30), [0.0, 0.0, 1.0]).tolist()
+        mat_index = prim.get("material")
+        label = "the default material" if mat_index is None else f"materials[{mat_index}]"
+        if mat_index is not None:
+            element(self.doc, "materials", mat_index, f"{where}.material")
+        key = mat_index if mat_index is not None else "default"
+        if key not in cache:
+            gl_mat = None if mat_index is None else self.doc["materials"][mat_index]
+            mapped = map_material(gl_mat, label, self._texture)
+            self.warnings.extend(mapped.warnings)
+            name = _material_name(gl_mat, mat_index, materials)
+            materials[name] = mapped.material
+            cache[key] = (name, mapped)
+        name, mapped = cache[key]
+        shape["material"] = name
+        if mapped.emission is not None:
+            shape["emission"] = mapped.emission
+            if mapped.emission_two_sided:
+                shape["emission_two_sided"] = True
+        if "TEXCOORD_0" in layouts:
+            uv = decode_accessor(layouts["TEXCOORD_0"], self.buffers)
+            if mapped.base_texture is not None:
+                uv = texture_transform(uv, mapped.base_texture, label, self.warnings)
+            uv[:, 1] = 1.0 - uv[:, 1]  # glTF's v runs down the image; clfarm's (OBJ's) up
+            shape["uvs"] = uv.tolist()
+        return shape
+
+    # -- textures --------------------------------------------------------------------------
+    def _texture(self, info: dict, where: str) -> dict | None:
+        tex_index = info.get("index")
+        tex = element(self.doc, "textures", tex_index, f"{where}.index")
+        if info.get("texCoord", 0) != 0:
+            self.warnings.append(f"{where}.texCoord: {info.get('texCoord')} — only TEXCOORD_0 is used")
+        source = tex.get("source")
+        if source is None:
+            self.warnings.append(f"textures[{tex_index}]: no source image (an extension's image format?); texture dropped")
+            return None
+        file = self._image(source, f"textures[{tex_index}].source")
+        out: dict = {"type": "image", "file": file, "colorspace": "srgb"}
+        if tex.get("sampler") is not None:
+            sampler = element(self.doc, "samplers", tex["sampler"], f"textures[{tex_index}].sampler")
+            for axis in ("wrapS", "wrapT"):
+                mode = sampler.get(axis, 10497)
+                if mode != 10497:
+                    self.warnings.append(
+                        f"samplers[{tex['sampler']}].{axis}: {WRAP.get(mode, mode)} rendered as REPEAT (clfarm's textures repeat)"
+                    )
+            if sampler.get("magFilter") == 9728:
+                out["filter"] = "nearest"
+        return out
+
+    def _image(self, index, where: str) -> str:
+        if index in self.images:
+            return self.images[index]
+        image = element(self.doc, "images", index, where)
+        uri = image.get("uri")
+        if isinstance(uri, str) and not uri.startswith("data:"):
+            name = confine(uri, f"images[{index}].uri")
+            ext = posixpath.splitext(name)[1].lower().lstrip(".")
+            if ext not in ("png", "jpg", "jpeg"):
+                raise ImportRefused(f"images[{index}].uri: '{uri}' is not a PNG or JPEG image")
+            self.source.read(uri, f"images[{index}].uri")  # it exists and is confined (checked now, not at render)
+            self.files[name] = FileEntry(source_uri=uri)
+            self.images[index] = name
+            return name
+        mime = image.get("mimeType")
+        if isinstance(uri, str):
+            mime = uri[5:].split(";")[0] or mime
+            data = data_uri_bytes(uri, f"images[{index}].uri", 256 << 20)
+        elif image.get("bufferView") is not None:
+            bv_index = image["bufferView"]
+            view = element(self.doc, "bufferViews", bv_index, f"images[{index}].bufferView")
+            buf = view.get("buffer")
+            if buf not in self.buffers:
+                self.buffers[buf] = buffer_bytes(self.doc, buf, self.blob, self.source.read)
+            start, length = int(view.get("byteOffset", 0)), int(view.get("byteLength", 0))
+            if start < 0 or length < 1 or start + length > len(self.buffers[buf]):
+                raise ImportRefused(f"bufferViews[{bv_index}] (images[{index}]): its bytes lie past the end of buffers[{buf}]")
+            data = self.buffers[buf][start : start + length]
+        else:
+            raise ImportRefused(f"images[{index}]: has neither uri nor bufferView")
+        if mime not in IMAGE_TYPES:
+            raise ImportRefused(f"images[{index}].mimeType: {mime!r} is not image/png or image/jpeg")
+        name = f"gltf-images/image{index}.{IMAGE_TYPES[mime]}"
+        self.files[name] = FileEntry(data=bytes(data))
+        self.images[index] = name
+        return name
+
+    # -- camera and film ---------------------------------------------------------------------
+    def _camera(self, nodes) -> tuple[dict, dict]:
+        found = []
+        for node_index, world in nodes:
+            node = self.doc["nodes"][node_index]
+            if node.get("camera") is not None:
+                cam = element(self.doc, "cameras", node["camera"], f"nodes[{node_index}].camera")
+                found.append((node_index, world, node["camera"], cam, {cam.get("name"), node.get("name")} - {None}))
+        chosen = None
+        if self.options.camera is not None:
+            for item in found:
+                if self.options.camera in item[4]:
+                    chosen = item
+                    break
+            if chosen is None:
+                known = ", ".join(sorted(n for item in found for n in item[4])) or "none"
+                raise ImportRefused(f"--camera {self.options.camera}: no camera of that name (cameras: {known})")
+        elif found:
+            chosen = found[0]
+        width, height = self.options.resolution or DEFAULT_FILM
+        film = {"width": width, "height": height}
+        if chosen is None:
+            self.warnings.append(f"{self.label} has no camera: added one that frames the whole scene")
+            return framing_camera(self.bounds, width, height), film
+        node_index, world, cam_index, cam, _ = chosen
+        where = f"cameras[{cam_index}]"
+        kind = cam.get("type")
+        eye = world[:3, 3]
+        forward = world[:3, :3] @ np.array([0.0, 0.0, -1.0])
+        up = world[:3, :3] @ np.array([0.0, 1.0, 0.0])
+        forward /= max(np.linalg.norm(forward), 1e-30)
+        if kind == "perspective":
+            p = cam.get("perspective") or {}
+            yfov = float(p.get("yfov", 0.8))
+            if not 0.0 < yfov < math.pi:
+                raise ImportRefused(f"{where}.perspective.yfov: {yfov} must lie in (0, π)")
+            aspect = p.get("aspectRatio")
+            if self.options.resolution is None and isinstance(aspect, (int, float)) and aspect > 0:
+                film["width"] = max(1, round(height * float(aspect)))
+            camera = {"eye": eye.tolist(), "target": (eye + forward).tolist(), "up": up.tolist(), "fov": math.degrees(yfov)}
+            near, far = p.get("znear"), p.get("zfar")
+            if isinstance(near, (int, float)) and near > 0:
+                camera["near"] = float(near)
+                camera["far"] = float(far) if isinstance(far, (int, float)) and far > near else max(1e4, float(near) * 10)
+            return camera, film
+        if kind == "orthographic":
+            o = cam.get("orthographic") or {}
+            xmag, ymag = float(o.get("xmag", 1.0)), float(o.get("ymag", 1.0))
+            if ymag <= 0 or xmag <= 0:
+                raise ImportRefused(f"{where}.orthographic: xmag and ymag must be > 0")
+            if self.options.resolution is None:
+                film["width"] = max(1, round(height * xmag / ymag))
+            radius = 1.0 if self.bounds.empty() else float(np.linalg.norm(self.bounds.hi - self.bounds.lo))
+            distance = 100.0 * max(radius, ymag)
+            back = eye - forward * distance
+            self.warnings.append(
+                f"{where} (orthographic): approximated by a perspective camera {distance:.4g} units behind it with the same ymag"
+            )
+            fov = math.degrees(2.0 * math.atan(ymag / distance))
+            return {
+                "eye": back.tolist(),
+                "target": eye.tolist(),
+                "up": up.tolist(),
+                "fov": fov,
+                "near": distance * 0.5,
+                "far": distance * 4,
+            }, film
+        raise ImportRefused(f"{where}.type: {kind!r} is neither perspective nor orthographic")
+
+    # -- lights ----------------------------------------------------------------------------
+    def _lights(self, nodes) -> list[dict]:
+        table = ((self.doc.get("extensions") or {}).get("KHR_lights_punctual") or {}).get("lights") or []
+        out = []
+        for node_index, world in nodes:
+            node = self.doc["nodes"][node_index]
+            ref = (node.get("extensions") or {}).get("KHR_lights_punctual")
+            if not isinstance(ref, dict):
+                continue
+            index = ref.get("light")
+            where = f"extensions.KHR_lights_punctual.lights[{index}]"
+            if not isinstance(index, int) or not 0 <= index < len(table) or not isinstance(table[index], dict):
+                raise ImportRefused(f"nodes[{node_index}].extensions.KHR_lights_punctual.light: {index!r} is not a light's index")
+            light = table[index]
+            color = np.asarray(light.get("color", [1.0, 1.0, 1.0]), dtype=np.float64)[:3]
+            intensity = float(light.get("intensity", 1.0))
+            radiometric = (np.clip(color, 0.0, None) * max(intensity, 0.0) / LUMENS_PER_WATT).tolist()
+            kind = light.get("type")
+            position = world[:3, 3]
+            if light.get("range") is not None:
+                self.warnings.append(f"{where}.range: dropped (lights reach everywhere)")
+            if kind in ("point", "spot"):
+                if kind == "spot":
+                    self.warnings.append(f"{where} (spot): rendered as a point light; the cone dropped")
+                out.append({"type": "point", "position": position.tolist(), "intensity": radiometric})
+            elif kind == "directional":
+                direction = world[:3, :3] @ np.array([0.0, 0.0, -1.0])
+                direction /= max(np.linalg.norm(direction), 1e-30)
+                centre = np.zeros(3) if self.bounds.empty() else (self.bounds.lo + self.bounds.hi) / 2
+                radius = 1.0 if self.bounds.empty() else max(float(np.linalg.norm(self.bounds.hi - self.bounds.lo)) / 2, 1e-3)
+                d = min(1000.0 * radius, self.limits.max_coordinate / 2)
+                out.append({"type": "point", "position": (centre - direction * d).tolist(), "intensity": [c * d * d for c in radiometric]})
+                self.warnings.append(f"{where} (directional): rendered as a point light {d:.4g} units away")
+            else:
+                raise ImportRefused(f"{where}.type: {kind!r} is not point, spot or directional")
+        return out
+
+
+def triangulate(idx: np.ndarray, mode: int) -> np.ndarray:
+    """(n, 3) triangles of an index list drawn as triangles (4), a strip (5) or a fan (6)."""
+    if mode == 4:
+        return idx[: len(idx) // 3 * 3].reshape(-1, 3)
+    i = np.arange(len(idx) - 2)
+    if mode == 5:  # every other triangle of a strip winds the other way
+        even = i % 2 == 0
+        a = np.where(even, idx[i], idx[i + 1])
+        b = np.where(even, idx[i + 1], idx[i])
+        return np.stack([a, b, idx[i + 2]], axis=1)
+    return np.stack([np.full(len(i), idx[0]), idx[i + 1], idx[i + 2]], axis=1)
+
+
+def texture_transform(uv: np.ndarray, info: dict, label: str, warnings: list[str]) -> np.ndarray:
+    """KHR_texture_transform of a textureInfo, baked into the (glTF-convention) uvs: uv' = T · R · S · uv."""
+    t = (info.get("extensions") or {}).get("KHR_texture_transform")
+    if not isinstance(t, dict):
+        return uv
+    offset = np.asarray(t.get("offset", [0.0, 0.0]), dtype=np.float64)
+    rotation = float(t.get("rotation", 0.0))
+    scale = np.asarray(t.get("scale", [1.0, 1.0]), dtype=np.float64)
+    if t.get("texCoord") not in (None, 0):
+        warnings.append(f"{label}: KHR_texture_transform.texCoord {t.get('texCoord')} ignored (TEXCOORD_0 is used)")
+    c, s = math.cos(rotation), math.sin(rotation)
+    rot = np.array([[c, -s], [s, c]])  # the extension's GLSL mat3(cos, sin, 0, -sin, cos, 0, ...) is column-major
+    return (uv * scale) @ rot.T + offset
+
+
+def _material_name(mat: dict | None, index, taken: dict) -> str:
+    if mat is None:
+        base = "gltf-default"
+    else:
+        raw = mat.get("name") if isinstance(mat.get("name"), str) else ""
+        base = re.sub(r"[^A-Za-z0-9_.-]+", "_", raw)[:60] or f"material{index}"
+    name = base
+    k = 1
+    while name in taken or name == "default":
+        name = f"{base}-{k}"
+        k += 1
+    return name
+
+
+def import_gltf(data: bytes, label: str, source: Source, limits: Limits, options: Options) -> ImportResult:
+    """Convert a .gltf (JSON) or .glb (binary) file's bytes; refusals name the element."""
+    doc, blob = parse(data, label)
+    return _GltfImport(doc, blob, source, limits, options, label).run()

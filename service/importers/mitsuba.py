@@ -1,0 +1,335 @@
+"""Mitsuba 3 XML → a clfarm scene.
+
+`mitsuba_xml` reads the file (defusedxml, line numbers, ``<include>``,
+``<default>`` / ``$name`` / ``-D``); `mitsuba_objects` turns elements into
+plugin objects; `mitsuba_plugins` maps BSDFs, textures, filters and the
+integrator. This module places the rest:
+
+* sensors ``perspective`` and ``thinlens`` (the aperture dropped, warning):
+  the camera is the sensor's ``to_world`` applied to Mitsuba's camera frame
+  (looking along +z, +y up); ``fov`` along ``fov_axis`` (x by default, also
+  y, diagonal, smaller, larger) is converted to clfarm's vertical field of
+  view with the film's aspect; ``near_clip``/``far_clip`` → near/far.
+  ``orthographic`` is approximated by a distant narrow perspective camera.
+  The first sensor is used, or ``--camera NAME`` (its id). None: a framing camera.
+* ``hdrfilm`` width, height (768×576 by default), crop, rfilter,
+  ``component_format`` float16 → half; sampler ``sample_count`` (default 4)
+  → spp and ``seed``; ``independent`` stays independent, others are Sobol'.
+* shapes ``obj``/``ply`` (the file copied beside the scene), ``rectangle``
+  (the same [−1, 1]² in z = 0 as clfarm's), ``cube`` (box [−1, 1]³),
+  ``sphere`` (center, radius), ``disk`` (a 64-triangle fan, warning), each
+  with ``to_world`` as a matrix step and ``flip_normals``; the shape's BSDF
+  (a shape without one gets Mitsuba's default: one-sided diffuse 0.5) and an
+  ``area`` emitter as the shape's one-sided ``emission``.
+* emitters ``point``, ``constant``; ``spot``, ``directional``, ``envmap`` approximated
+  (see `mitsuba_plugins`). No emitter at all: a white constant environment (warning).
+"""
+
+from __future__ import annotations
+
+import math
+import posixpath
+
+import numpy as np
+
+from ..scene import Limits
+from ..scene.meshfile import MeshFileError, load_mesh
+from .errors import ImportRefused
+from .mitsuba_objects import Obj, build
+from .mitsuba_plugins import Context, bsdf, integrator, rfilter, rgb
+from .mitsuba_xml import read_scene
+from .result import Bounds, FileEntry, ImportResult, Options, apply_options, ensure_light, framing_camera
+from .sources import Source, confine
+
+DISK_SEGMENTS = 64
+TOP_LEVEL = ("shape", "bsdf", "texture", "emitter", "sensor", "integrator", "medium")
+
+
+def _rows(m: np.ndarray) -> list[list[float]]:
+    return [[float(v) for v in row] for row in m]
+
+
+class _MitsubaImport:
+    def __init__(self, source: Source, limits: Limits, options: Options, label: str):
+        self.source, self.limits, self.options, self.label = source, limits, options, label
+        self.warnings: list[str] = []
+        self.files: dict[str, FileEntry] = {}
+        self.bounds = Bounds()
+        self.pending_meshes: list[tuple[str, str, np.ndarray]] = []
+        self.ctx = Context(self.warnings, self.add_file)
+
+    def add_file(self, uri: str, where: str) -> str:
+        name = confine(uri, where)
+        if not self.source.exists(uri, where):
+            raise ImportRefused(f"{where}: '{uri}' does not exist beside the scene")
+        self.files[name] = FileEntry(source_uri=uri)
+        return name
+
+    def run(self, root) -> ImportResult:
+        ids: dict[str, Obj] = {}
+        objects: list[Obj] = []
+        for node in root.children:
+            if node.tag not in TOP_LEVEL:
+                raise ImportRefused(f"{node.label()}: <{node.tag}> is not supported at the top of a scene")
+            if node.tag == "medium":
+                raise ImportRefused(f"{node.label()}: participating media are not supported")
+            objects.append(build(node, ids))
+        materials: dict[str, dict] = {}
+        for obj in objects:
+            if obj.tag == "bsdf" and obj.id is not None:
+                materials[obj.id] = bsdf(obj, self.ctx)
+        shapes, lights = [], []
+        for obj in objects:
+            if obj.tag == "shape":
+                shapes.append(self._shape(obj, materials))
+            elif obj.tag == "emitter":
+                lights.append(self._emitter(obj, len(shapes)))
+        if len(shapes) > self.limits.max_shapes:
+            raise ImportRefused(f"{self.label}: {len(shapes)} shapes exceed the limit max_shapes={self.limits.max_shapes}")
+        scene: dict = {"name": posixpath.basename(self.label)[:200], "materials": materials, "shapes": shapes, "lights": []}
+        deferred = [light for light in lights if callable(light)]
+        scene["lights"] = [light for light in lights if not callable(light)]
+        sensors = [o for o in objects if o.tag == "sensor"]
+        integ = [o for o in objects if o.tag == "integrator"]
+        scene["integrator"] = integrator(integ[0] if integ else None, self.ctx, self.limits.max_depth)
+        camera, film, sampler = self._sensor(sensors)
+        scene["film"] = film
+        scene["integrator"]["spp"] = int(sampler.number("sample_count", 4)) if sampler else 4
+        scene["integrator"]["seed"] = int(sampler.number("seed", 0)) % (2**32) if sampler else 0
+        scene["integrator"]["sampler"] = "independent" if sampler is None or sampler.type == "independent" else "sobol"
+        if camera is None:
+            self._mesh_bounds()
+            camera = framing_camera(self.bounds, film["width"], film["height"])
+            self.warnings.append(f"{self.label} has no sensor: added a camera that frames the whole scene")
+        scene["camera"] = camera
+        if deferred:
+            self._mesh_bounds()
+            scene["lights"] += [make() for make in deferred]
+        ensure_light(scene, self.warnings, self.label)
+        apply_options(scene, self.options, self.warnings)
+        return ImportResult(scene=scene, files=self.files, warnings=self.warnings)
+
+    # -- shapes ----------------------------------------------------------------------------
+    def _shape(self, obj: Obj, materials: dict) -> dict:
+        m = obj.get("to_world", np.eye(4), ("transform",))
+        if abs(np.linalg.det(m[:3, :3])) < 1e-12:
+            raise ImportRefused(f"{obj.label()}: to_world is singular")
+        t = obj.type
+        out: dict
+        if t in ("obj", "ply"):
+            uri = obj.get("filename", None, ("string",))
+            if uri is None:
+                raise ImportRefused(f"{obj.label()}: needs filename")
+            name = self.add_file(uri, obj.label())
+            if not name.lower().endswith(f".{t}"):
+                raise ImportRefused(f"{obj.label()}: '{uri}' does not end in .{t}")
+            out = {"type": "mesh", "file": name, "transform": [{"matrix": _rows(m)}]}
+            self.pending_meshes.append((uri, t, m))
+            if obj.get("face_normals", False, ("boolean",)):
+                self.ctx.warn(obj, "face_normals dropped (the file's vertex normals, if any, are used)")
+        elif t == "rectangle":
+            out = {"type": "rectangle", "transform": [{"matrix": _rows(m)}]}
+            self.bounds.add(_apply(m, [[-1, -1, 0], [1, 1, 0], [-1, 1, 0], [1, -1, 0]]))
+        elif t == "cube":
+            out = {"type": "box", "transform": [{"matrix": _rows(m)}]}
+            self.bounds.add(_apply(m, [[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]))
+        elif t == "sphere":
+            centre = obj.get("center", [0.0, 0.0, 0.0], ("point",))
+            radius = obj.number("radius", 1.0)
+            s = np.linalg.svd(m[:3, :3], compute_uv=False)
+            if s.max() - s.min() > 1e-6 * s.max():
+                raise ImportRefused(f"{obj.label()}: to_world scales unevenly; clfarm's sphere takes only a uniform scale")
+            out = {"type": "sphere", "center": list(centre), "radius": radius, "transform": [{"matrix": _rows(m)}]}
+            c = _apply(m, [centre])[0]
+            r = radius * s.max()
+            self.bounds.add([c - r, c + r])
+        elif t == "disk":
+            a = np.linspace(0.0, 2.0 * math.pi, DISK_SEGMENTS, endpoint=False)
+            verts = [[0.0, 0.0, 0.0]] + [[math.cos(x), math.sin(x), 0.0] for x in a]
+            tris = [[0, 1 + i, 1 + (i + 1) % DISK_SEGMENTS] for i in range(DISK_SEGMENTS)]
+            out = {"type": "mesh", "vertices": verts, "indices": tris, "transform": [{"matrix": _rows(m)}]}
+            self.ctx.warn(obj, f"tessellated into a {DISK_SEGMENTS}-triangle fan")
+            self.bounds.add(_apply(m, verts))
+        else:
+            raise ImportRefused(f"{obj.label()}: the shape plugin '{t}' is not supported (obj, ply, rectangle, cube, sphere, disk)")
+        if obj.get("flip_normals", False, ("boolean",)):
+            out["flip_normals"] = True
+        if obj.id is not None:
+            out["name"] = obj.id[:200]
+        bsdfs = obj.children_of("bsdf")
+        if len(bsdfs) > 1:
+            raise ImportRefused(f"{obj.label()}: has {len(bsdfs)} BSDFs; a shape has one")
+        if bsdfs:
+            b = bsdfs[0]
+            out["material"] = b.id if b.id is not None and b.id in materials else bsdf(b, self.ctx)
+        else:
+            out["material"] = {"type": "diffuse", "reflectance": [0.5, 0.5, 0.5], "two_sided": False}  # Mitsuba's default BSDF
+        for e in obj.children_of("emitter"):
+            if e.type != "area":
+                raise ImportRefused(f"{e.label()}: only an area emitter can be attached to a shape")
+            out["emission"] = rgb(e, "radiance", 1.0)
+        for tag in ("medium", "sensor"):
+            if obj.children_of(tag):
+                raise ImportRefused(f"{obj.children_of(tag)[0].label()}: a <{tag}> inside a shape is not supported")
+        return out
+
+    def _mesh_bounds(self) -> None:
+        for uri, fmt, m in self.pending_meshes:
+            try:
+                mesh = load_mesh(self.source.read(uri, f"shape '{uri}'"), fmt, max_coordinate=self.limits.max_coordinate)
+            except MeshFileError as e:
+                raise ImportRefused(f"shape '{uri}': {e}") from None
+            self.bounds.add(_apply(m, np.asarray(mesh.vertices)))
+        self.pending_meshes = []
+
+    # -- emitters -------------------------------------------------------------------------
+    def _emitter(self, obj: Obj, _shapes_before: int):
+        t = obj.type
+        m = obj.get("to_world", None, ("transform",))
+        if t in ("point", "spot"):
+            if t == "spot":
+                self.ctx.warn(obj, "rendered as a point light; the cone (cutoff_angle, beam_width) dropped")
+            pos = obj.get("position", None, ("point",))
+            if pos is None:
+                pos = list(m[:3, 3]) if m is not None else [0.0, 0.0, 0.0]
+            return {"type": "point", "position": [float(v) for v in pos], "intensity": rgb(obj, "intensity", 1.0)}
+        if t == "constant":
+            return {"type": "environment", "radiance": rgb(obj, "radiance", 1.0)}
+        if t == "envmap":
+            scale = obj.number("scale", 1.0)
+            self.ctx.warn(obj, f"the environment map dropped; rendered as a constant environment of radiance {scale:g}")
+            return {"type": "environment", "radiance": [scale] * 3}
+        if t == "directional":
+            irradiance = rgb(obj, "irradiance", 1.0)
+            d = obj.get("direction", None, ("vector",))
+            direction = (
+                np.asarray(d, dtype=np.float64) if d is not None else (m[:3, :3] @ [0, 0, 1] if m is not None else np.array([0, 0, 1.0]))
+            )
+            direction = direction / max(np.linalg.norm(direction), 1e-30)
+
+            def make() -> dict:
+                centre = np.zeros(3) if self.bounds.empty() else (self.bounds.lo + self.bounds.hi) / 2
+                radius = 1.0 if self.bounds.empty() else max(float(np.linalg.norm(self.bounds.hi - self.bounds.lo)) / 2, 1e-3)
+                dist = min(1000.0 * radius, self.limits.max_coordinate / 2)
+                self.ctx.warn(obj, f"rendered as a point light {dist:.4g} units away")
+                return {
+                    "type": "point",
+                    "position": (centre - direction * dist).tolist(),
+                    "intensity": [c * dist * dist for c in irradiance],
+                }
+
+            return make
+        if t == "area":
+            raise ImportRefused(f"{obj.label()}: an area emitter must be inside a <shape>")
+        raise ImportRefused(f"{obj.label()}: the emitter plugin '{t}' is not supported (area, point, spot, directional, constant, envmap)")
+
+    # -- sensor, film, sampler ---------------------------------------------------------------
+    def _sensor(self, sensors: list[Obj]):
+        sensor = None
+        if self.options.camera is not None:
+            for s in sensors:
+                if s.id == self.options.camera:
+                    sensor = s
+            if sensor is None:
+                known = ", ".join(s.id for s in sensors if s.id) or "no sensor has an id"
+                raise ImportRefused(f"--camera {self.options.camera}: no sensor with that id ({known})")
+        elif sensors:
+            sensor = sensors[0]
+        film_obj = sensor.child("film") if sensor else None
+        sampler = sensor.child("sampler") if sensor else None
+        film = self._film(film_obj)
+        if sensor is None:
+            return None, film, sampler
+        width, height = film["width"], film["height"]
+        m = sensor.get("to_world", np.eye(4), ("transform",))
+        eye = m[:3, 3]
+        forward = m[:3, :3] @ np.array([0.0, 0.0, 1.0])
+        up = m[:3, :3] @ np.array([0.0, 1.0, 0.0])
+        if np.linalg.det(m[:3, :3]) < 0:
+            self.ctx.warn(sensor, "to_world mirrors the image (negative determinant); clfarm renders it unmirrored")
+        forward = forward / max(np.linalg.norm(forward), 1e-30)
+        near, far = sensor.number("near_clip", 0.01), sensor.number("far_clip", 10000.0)
+        t = sensor.type
+        if t in ("perspective", "thinlens"):
+            if t == "thinlens":
+                self.ctx.warn(sensor, "rendered as a pinhole camera; the aperture (depth of field) dropped")
+            if "focal_length" in sensor.props and "fov" not in sensor.props:
+                raise ImportRefused(f"{sensor.label()}: focal_length is not supported; give fov")
+            fov = sensor.number("fov", 39.3077)
+            axis = sensor.get("fov_axis", "x", ("string",))
+            vfov = vertical_fov(fov, axis, width, height, sensor)
+            camera = {
+                "eye": eye.tolist(),
+                "target": (eye + forward).tolist(),
+                "up": up.tolist(),
+                "fov": vfov,
+                "near": near,
+                "far": max(far, near * 2),
+            }
+            return camera, film, sampler
+        if t == "orthographic":
+            # Mitsuba's orthographic sensor sees [-1, 1] (the smaller side) scaled by to_world.
+            half = float(np.linalg.norm(m[:3, 1])) * (1.0 if height <= width else height / width)
+            distance = 1000.0 * half
+            self.ctx.warn(sensor, f"orthographic: approximated by a perspective camera {distance:.4g} units behind it")
+            back = eye - forward * distance
+            fov = math.degrees(2.0 * math.atan(half / distance))
+            return (
+                {
+                    "eye": back.tolist(),
+                    "target": eye.tolist(),
+                    "up": (up / np.linalg.norm(up)).tolist(),
+                    "fov": fov,
+                    "near": distance * 0.5,
+                    "far": distance * 4,
+                },
+                film,
+                sampler,
+            )
+        raise ImportRefused(f"{sensor.label()}: the sensor plugin '{t}' is not supported (perspective, thinlens, orthographic)")
+
+    def _film(self, obj: Obj | None) -> dict:
+        if obj is None:
+            return {"width": 768, "height": 576, "filter": rfilter(None, self.ctx)}
+        if obj.type != "hdrfilm":
+            self.ctx.warn(obj, f"the '{obj.type}' film rendered as hdrfilm")
+        width, height = int(obj.number("width", 768)), int(obj.number("height", 576))
+        if width < 1 or height < 1:
+            raise ImportRefused(f"{obj.label()}: width and height must be >= 1")
+        film: dict = {"width": width, "height": height, "filter": rfilter(obj.child("rfilter"), self.ctx)}
+        if any(k in obj.props for k in ("crop_width", "crop_height", "crop_offset_x", "crop_offset_y")):
+            x0, y0 = int(obj.number("crop_offset_x", 0)), int(obj.number("crop_offset_y", 0))
+            cw, ch = int(obj.number("crop_width", width)), int(obj.number("crop_height", height))
+            film["crop"] = {"x0": x0, "y0": y0, "x1": x0 + cw, "y1": y0 + ch}
+        if obj.get("component_format", "float32", ("string",)) == "float16":
+            film["half"] = True
+        return film
+
+
+def vertical_fov(fov: float, axis: str, width: int, height: int, sensor: Obj) -> float:
+    """clfarm's vertical field of view (degrees) of Mitsuba's ``fov`` along ``fov_axis``."""
+    if not 0.0 < fov < 180.0:
+        raise ImportRefused(f"{sensor.label()}: fov {fov:g} must lie in (0, 180)")
+    if axis == "smaller":
+        axis = "x" if width <= height else "y"
+    elif axis == "larger":
+        axis = "x" if width >= height else "y"
+    t = math.tan(math.radians(fov) / 2.0)
+    if axis == "y":
+        return fov
+    if axis == "x":
+        return math.degrees(2.0 * math.atan(t * height / width))
+    if axis == "diagonal":
+        return math.degrees(2.0 * math.atan(t * height / math.hypot(width, height)))
+    raise ImportRefused(f"{sensor.label()}: fov_axis '{axis}' is not x, y, diagonal, smaller or larger")
+
+
+def _apply(m: np.ndarray, points) -> np.ndarray:
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    return p @ m[:3, :3].T + m[:3, 3]
+
+
+def import_mitsuba(data: bytes, label: str, source: Source, limits: Limits, options: Options, key: str | None = None) -> ImportResult:
+    """Convert a Mitsuba 3 XML scene's bytes; refusals name the element, its file and line, and the plugin."""
+    root = read_scene(data, label, source, options.defines, key)
+    return _MitsubaImport(source, limits, options, label).run(root)

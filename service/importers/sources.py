@@ -1,0 +1,111 @@
+"""Where an imported scene's referenced files come from, confined.
+
+A glTF or Mitsuba file names other files by relative URI (buffers, images,
+meshes, included XML). Every such name goes through `confine`: no absolute
+paths, no drive letters, no ``..`` segments, no backslashes, no NUL; then a
+source resolves it:
+
+* `FolderSource` — the scene's folder on this machine (the CLI). The resolved
+  path, symlinks followed, must still lie inside the folder.
+* `UploadedSource` — the files a REST import names: ``{"relative/uri": sha256}``
+  of uploaded assets. Only the names listed exist.
+
+Reads are bounded (``max_bytes``), so a reference to a huge file costs nothing.
+"""
+
+from __future__ import annotations
+
+import posixpath
+from collections.abc import Callable
+from pathlib import Path
+from urllib.parse import unquote
+
+from .errors import ImportRefused
+
+MAX_FILE_BYTES = 1 << 30
+
+
+def confine(uri: str, where: str) -> str:
+    """The normalised relative name of ``uri``, or a refusal naming ``where``."""
+    if not isinstance(uri, str) or not uri:
+        raise ImportRefused(f"{where}: a file reference must be a non-empty string")
+    name = unquote(uri) if "%" in uri else uri
+    if "\x00" in name or "\\" in name:
+        raise ImportRefused(f"{where}: '{uri}' is not a plain relative path (backslash or NUL)")
+    if name.startswith("/") or (len(name) > 1 and name[1] == ":") or "://" in name or name.startswith("file:"):
+        raise ImportRefused(f"{where}: '{uri}' is an absolute path or URL; only files beside the scene can be referenced")
+    parts = name.split("/")
+    if any(p == ".." for p in parts):
+        raise ImportRefused(f"{where}: '{uri}' leaves the scene's folder ('..'); only files beside the scene can be referenced")
+    norm = posixpath.normpath(name)
+    if norm in (".", ""):
+        raise ImportRefused(f"{where}: '{uri}' names no file")
+    return norm
+
+
+class FolderSource:
+    """Files in the scene's folder (symlinks resolved; they must stay inside it)."""
+
+    def __init__(self, root: Path, max_bytes: int = MAX_FILE_BYTES):
+        self.root = Path(root).resolve()
+        self.max_bytes = max_bytes
+
+    def path(self, uri: str, where: str) -> Path:
+        name = confine(uri, where)
+        path = (self.root / name).resolve()
+        if path != self.root and self.root not in path.parents:
+            raise ImportRefused(f"{where}: '{uri}' resolves (through a link) outside the scene's folder")
+        return path
+
+    def read(self, uri: str, where: str) -> bytes:
+        path = self.path(uri, where)
+        try:
+            size = path.stat().st_size
+            if size > self.max_bytes:
+                raise ImportRefused(f"{where}: '{uri}' is {size} bytes, more than the {self.max_bytes} a referenced file may have")
+            return path.read_bytes()
+        except OSError as e:
+            raise ImportRefused(f"{where}: cannot read '{uri}': {e.strerror}") from None
+
+    def exists(self, uri: str, where: str) -> bool:
+        return self.path(uri, where).is_file()
+
+    def key(self, uri: str, where: str) -> str:
+        """An identity of the file (include cycles): its resolved path."""
+        return str(self.path(uri, where))
+
+
+class UploadedSource:
+    """The uploaded files a REST import names: relative URI -> sha256 (read by ``read_asset``)."""
+
+    def __init__(self, files: dict[str, str], read_asset: Callable[[str], bytes], max_bytes: int = MAX_FILE_BYTES):
+        self.files = {}
+        for uri, sha in files.items():
+            self.files[confine(uri, f"import.files['{uri}']")] = sha
+        self.read_asset = read_asset
+        self.max_bytes = max_bytes
+
+    def sha(self, uri: str, where: str) -> str:
+        name = confine(uri, where)
+        if name not in self.files:
+            listed = ", ".join(sorted(self.files)) or "none"
+            raise ImportRefused(f"{where}: '{uri}' is not among the import's files (listed: {listed})")
+        return self.files[name]
+
+    def read(self, uri: str, where: str) -> bytes:
+        data = self.read_asset(self.sha(uri, where))
+        if len(data) > self.max_bytes:
+            raise ImportRefused(f"{where}: '{uri}' is {len(data)} bytes, more than the {self.max_bytes} a referenced file may have")
+        return data
+
+    def exists(self, uri: str, where: str) -> bool:
+        try:
+            return confine(uri, where) in self.files
+        except ImportRefused:
+            return False
+
+    def key(self, uri: str, where: str) -> str:
+        return confine(uri, where)
+
+
+Source = FolderSource | UploadedSource
