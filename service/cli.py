@@ -107,6 +107,32 @@ def _fail_on_errors(fn):
     return wrapper
 
 
+# -- importing (glTF, Mitsuba XML: service/importers/cli_commands.py) --------------------------
+_RESOLUTION = typer.Option(None, "--resolution", help="importing: the film's WxH (e.g. 640x480)")
+_CAMERA = typer.Option(None, "--camera", help="importing: the camera (glTF) or sensor id (Mitsuba) to render")
+_INTEGRATOR = typer.Option(None, "--integrator", help="importing: path or photon instead of the file's integrator")
+_DEFINES = typer.Option(None, "-D", help="importing Mitsuba XML: a parameter name=value (repeatable)")
+
+
+@app.command("import")
+@_fail_on_errors
+def import_file(
+    ctx: typer.Context,
+    file: Path = typer.Argument(..., help="a .gltf, .glb or Mitsuba 3 .xml scene"),
+    output: Path = typer.Option(..., "-o", "--output", help="the clfarm scene JSON to write (its files go beside it)"),
+    spp: int | None = typer.Option(None, "--spp", min=1, help="override the samples per pixel"),
+    resolution: str | None = _RESOLUTION,
+    camera: str | None = _CAMERA,
+    integrator: str | None = _INTEGRATOR,
+    defines: list[str] | None = _DEFINES,
+):
+    """Convert a glTF 2.0 or Mitsuba 3 scene into a clfarm scene JSON and the files it needs; prints the warnings."""
+    from .importers.cli_commands import import_to, options_of
+
+    written = import_to(file, output, options_of(spp, resolution, camera, integrator, defines), _settings(ctx).limits)
+    console.print(f"wrote {output} and {len(written) - 1} file(s) beside it")
+
+
 # -- submitting and watching ----------------------------------------------------------------
 def _submit(settings: Settings, client, scene_path: Path, priority: int, spp: int | None, client_token: str | None) -> dict:
     from .client import apply_overrides, load_scene_file, prepare_scene
@@ -190,10 +216,16 @@ def submit(
     spp: int | None = typer.Option(None, "--spp", min=1, help="override the samples per pixel"),
     client_token: str | None = typer.Option(None, "--client-token", help="idempotency key: resubmitting returns the same job"),
     wait: bool = typer.Option(False, "--wait", help="watch until the job ends"),
+    resolution: str | None = _RESOLUTION,
+    camera: str | None = _CAMERA,
+    integrator: str | None = _INTEGRATOR,
+    defines: list[str] | None = _DEFINES,
 ):
-    """Upload the scene's meshes and submit it; prints the job id."""
+    """Upload the scene's meshes and submit it (a .gltf/.glb/.xml is imported first); prints the job id."""
+    from .importers.cli_commands import importable, options_of
+
     settings = _settings(ctx)
-    with _client(settings) as client:
+    with _client(settings) as client, importable(scene, options_of(spp, resolution, camera, integrator, defines), settings.limits) as scene:
         res = _submit(settings, client, scene, priority, spp, client_token)
         out.print(res["id"])
         if wait:
@@ -450,12 +482,23 @@ def render(
     preview: Path | None = typer.Option(None, "--preview", help="also write a PNG preview"),
     in_process: bool = typer.Option(False, "--in-process", help="render in this process, without a farm"),
     n_workers: int = typer.Option(1, "--workers", min=1, help="workers of the temporary farm"),
+    resolution: str | None = _RESOLUTION,
+    camera: str | None = _CAMERA,
+    integrator: str | None = _INTEGRATOR,
+    defines: list[str] | None = _DEFINES,
 ):
-    """Render a scene to an EXR: through the configured farm, or a temporary local one."""
+    """Render a scene to an EXR (a .gltf/.glb/.xml is imported first): through the configured farm, or a temporary local one."""
+    from .importers.cli_commands import importable, options_of
+
+    settings = _settings(ctx)
+    with importable(scene, options_of(spp, resolution, camera, integrator, defines), settings.limits) as imported:
+        _render(ctx, settings, imported, output, spp, preview, in_process, n_workers)
+
+
+def _render(ctx, settings: Settings, scene: Path, output: Path, spp, preview, in_process: bool, n_workers: int) -> None:
     from .client import apply_overrides, load_scene_file
     from .scene import validate_scene
 
-    settings = _settings(ctx)
     data = apply_overrides(load_scene_file(scene), spp)
     validate_scene(data, settings.limits)  # a bad scene fails here, before any farm starts
     if in_process:
