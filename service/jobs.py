@@ -117,6 +117,9 @@ class Job(BaseModel):
     failed_at: float | None = Field(default=None, description="when it failed, seconds since the epoch")
     cancelled_at: float | None = Field(default=None, description="when it was cancelled, seconds since the epoch")
     error: str | None = Field(default=None, description="why the job failed")
+    warnings: list[str] = Field(
+        default_factory=list, description="an imported scene's (glTF, Mitsuba XML) features that were approximated or dropped"
+    )
     log: list[str] = Field(default_factory=list, description="worker log lines sent with tile failures")
     blocklist: list[str] = Field(default_factory=list, description="workers barred from this job after repeated failures")
     render_seconds: float | None = Field(default=None, description="wall time from the first claim to the final image")
@@ -143,6 +146,9 @@ class SubmitResult(BaseModel):
     tiles: int = Field(description="tiles the image is rendered in")
     photon_tasks: int = Field(default=0, description="photon tasks that run before the tiles (photon jobs)")
     created: bool = Field(description="false when the client token named a job submitted before")
+    warnings: list[str] = Field(
+        default_factory=list, description="an imported scene's (glTF, Mitsuba XML) features that were approximated or dropped"
+    )
 
 
 class WorkerInfo(BaseModel):

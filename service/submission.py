@@ -13,6 +13,11 @@
    its limit; an idempotency key (``client_token``) that names an earlier job
    returns that job (or 409 when the scene or priority differ).
 
+An import request (``{"import": {"format", "asset", "files"}, "overrides"}``,
+see `service.importers.farm`) is converted first, by the same importer as the
+CLI, into a scene that then goes through 2-4 like any other; its warnings
+are stored on the job and returned with the submit result.
+
 A refusal is a `Refused` carrying the HTTP status and the messages that name
 the fields; the route turns it into its error body. Nothing invalid is stored
 or enqueued, so nothing invalid reaches a worker. One `Submission` serves one
@@ -21,6 +26,8 @@ farm; it holds the asset checks' cache and the submit lock.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import secrets
 import threading
 from collections.abc import Callable
@@ -31,7 +38,7 @@ from .jobs import JobStage, JobState, SubmitResult
 from .protocol.queue import Queue, Stage
 from .scene import Scene, SceneError, tile_grid, validate_scene
 from .settings import Settings
-from .storage import Storage
+from .storage import Storage, write_atomic
 
 
 class Refused(Exception):
@@ -68,7 +75,7 @@ class Submission:
         if not body.strip():
             raise Refused(422, "body: a scene (JSON) is required")
         self._check_queued_limit(owner)  # early: a client over its limit costs no validation
-        scene = self.validate(body, may_use)
+        scene, warnings = self.validate_with_warnings(body, may_use)
         tiles = tile_grid(scene.film)
         job_id = secrets.token_hex(6)
         self.storage.put_scene(job_id, scene.canonical_json())
@@ -81,6 +88,8 @@ class Submission:
             "tile_size": scene.film.tile_size,
             "owner": owner,
         }
+        if warnings:
+            fields["warnings"] = json.dumps(warnings)
         stages, n_photon = stages_of(scene, len(tiles), fields)
         with self._owner_lock:
             self._check_queued_limit(owner)
@@ -97,15 +106,22 @@ class Submission:
             n_existing = existing.photon_counts.total if existing.photon_counts else 0
             result = SubmitResult(id=jid, state=existing.state, tiles=existing.counts.total, photon_tasks=n_existing, created=False)
             return Submitted(result, None)
-        result = SubmitResult(id=jid, state=JobState.queued, tiles=len(tiles), photon_tasks=n_photon, created=True)
+        result = SubmitResult(id=jid, state=JobState.queued, tiles=len(tiles), photon_tasks=n_photon, created=True, warnings=warnings)
         return Submitted(result, f"/v1/jobs/{jid}")
 
     def validate(self, body: bytes, may_use: Callable[[str], bool] | None = None) -> Scene:
         """The scene in ``body``, checked completely (contract and assets), or `Refused` (422)."""
+        return self.validate_with_warnings(body, may_use)[0]
+
+    def validate_with_warnings(self, body: bytes, may_use: Callable[[str], bool] | None = None) -> tuple[Scene, list[str]]:
+        """The scene in ``body`` (or the one an import request converts to) and the import's warnings."""
         try:
             text = body.decode("utf-8")  # JSON is UTF-8; json.loads would raise UnicodeDecodeError (a 500)
         except UnicodeDecodeError as e:
             raise Refused(422, "the scene is invalid", [f"body: not UTF-8 text (byte {e.start}: {e.reason})"]) from None
+        warnings: list[str] = []
+        if '"import"' in text:
+            text, warnings, may_use = self._imported(text, may_use)
         try:
             scene = validate_scene(text, self.settings.limits)
         except SceneError as e:
@@ -113,7 +129,37 @@ class Submission:
         errors = self.assets.problems(scene, may_use)
         if errors:
             raise Refused(422, "the scene is invalid", errors)
-        return scene
+        return scene, warnings
+
+    def _imported(self, text: str, may_use: Callable[[str], bool] | None) -> tuple[str, list[str], Callable[[str], bool] | None]:
+        """An import request converted to a scene's JSON text, its warnings, and who may use which asset
+        (the assets the conversion made too); any other body comes back unchanged."""
+        from .importers.farm import convert_import, is_import
+
+        try:
+            doc = json.loads(text)
+        except (json.JSONDecodeError, RecursionError):
+            return text, [], may_use  # not JSON: validate_scene says so
+        if not is_import(doc):
+            return text, [], may_use
+
+        def usable(sha: str) -> bool:
+            return self.storage.has_asset(sha) and (may_use is None or may_use(sha))
+
+        try:
+            scene, warnings, made = convert_import(doc, self.settings.limits, self.storage.asset_bytes, usable, self._store_asset)
+        except SceneError as e:
+            raise Refused(422, "the import is refused", e.messages) from None
+        return json.dumps(scene), warnings, (None if may_use is None else lambda sha: sha in made or may_use(sha))
+
+    def _store_asset(self, data: bytes) -> str:
+        """Store bytes an import made (an image a .glb embeds) as an asset; its sha256."""
+        sha = hashlib.sha256(data).hexdigest()
+        if not self.storage.has_asset(sha):
+            target = self.storage.asset_path(sha)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            write_atomic(target, data)
+        return sha
 
     def _check_queued_limit(self, owner: str) -> None:
         limit = self.settings.max_queued_jobs_per_client

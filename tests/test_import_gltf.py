@@ -1,0 +1,227 @@
+"""glTF 2.0 import: world-space geometry against trimesh's own scene graph, primitives, materials, cameras, lights."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import trimesh
+from gltf_builder import GltfBuilder, png_bytes, quad_builder
+
+from service.importers import FolderSource, Options, import_bytes, import_path
+from service.scene import validate_scene
+
+
+def _import(doc: dict, tmp_path, **options):
+    return import_bytes("gltf", json.dumps(doc).encode(), "test.gltf", FolderSource(tmp_path), options=Options(**options))
+
+
+def _textured_trimesh_scene(tmp_path):
+    """A trimesh scene with a hierarchy: a box under a rotated, scaled parent, and a sphere moved by a matrix."""
+    box = trimesh.creation.box(extents=[1, 2, 3])
+    sphere = trimesh.creation.icosphere(subdivisions=1)
+    scene = trimesh.Scene()
+    parent = trimesh.transformations.compose_matrix(scale=[2, 2, 2], angles=[0.3, 0.5, 0.1], translate=[1, 2, 3])
+    scene.graph.update(frame_to="parent", frame_from=scene.graph.base_frame, matrix=parent)
+    scene.add_geometry(box, node_name="box", parent_node_name="parent", transform=trimesh.transformations.translation_matrix([0, 1, 0]))
+    scene.add_geometry(sphere, node_name="ball", transform=trimesh.transformations.rotation_matrix(0.7, [0, 1, 1]))
+    path = tmp_path / "scene.glb"
+    path.write_bytes(scene.export(file_type="glb"))
+    return path
+
+
+def test_world_space_vertices_normals_uvs_match_trimesh(tmp_path):
+    path = _textured_trimesh_scene(tmp_path)
+    result, _ = import_path(path)
+    validate_scene(result.scene)
+    ours = result.scene["shapes"]
+    theirs = trimesh.load(path, force="scene").dump()  # trimesh's own evaluation of the node graph, in world space
+    assert len(ours) == len(theirs) == 2
+    for mesh in theirs:
+        match = [s for s in ours if len(s["vertices"]) == len(mesh.vertices)]
+        assert len(match) == 1
+        s = match[0]
+        np.testing.assert_allclose(np.asarray(s["vertices"]), mesh.vertices, atol=1e-5)
+        if "normals" in s:
+            np.testing.assert_allclose(np.asarray(s["normals"]), mesh.vertex_normals, atol=1e-4)
+        if getattr(mesh.visual, "uv", None) is not None:
+            uv = np.asarray(s["uvs"])
+            # trimesh flips glTF's v on load, as clfarm does: the same (u, v)
+            np.testing.assert_allclose(uv, mesh.visual.uv, atol=1e-6)
+            tex = result.scene["materials"][s["material"]]
+            kind = "reflectance" if tex["type"] == "diffuse" else "kd"
+            assert tex[kind]["type"] == "image" and tex[kind]["file"] in result.files
+
+
+def test_strips_fans_non_indexed_and_the_default_material(tmp_path):
+    b = GltfBuilder()
+    strip = b.accessor([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [0, 2, 0]], "VEC3")
+    fan = b.accessor([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], "VEC3")
+    b.mesh([{"attributes": {"POSITION": strip}, "mode": 5}, {"attributes": {"POSITION": fan}, "mode": 6}])
+    result = _import(b.doc([b.node(mesh=0)]), tmp_path)
+    strip_shape, fan_shape = result.scene["shapes"]
+    assert strip_shape["indices"] == [[0, 1, 2], [2, 1, 3], [2, 3, 4]]  # every other triangle turned to keep the winding
+    assert fan_shape["indices"] == [[0, 1, 2], [0, 2, 3]]
+    assert strip_shape["material"] == fan_shape["material"] == "gltf-default"
+    assert result.scene["materials"]["gltf-default"] == {"type": "diffuse", "reflectance": [1.0, 1.0, 1.0]}
+    assert any("the default material" in w for w in result.warnings)
+    assert any("no lights" in w for w in result.warnings) and result.scene["lights"][0]["type"] == "environment"
+    validate_scene(result.scene)
+
+
+def test_trs_matrix_hierarchy_and_mirrored_winding(tmp_path):
+    b = quad_builder()
+    child = b.node(mesh=0, matrix=[-1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 5, 0, 0, 1])  # column-major: mirror x, then +5 x
+    root = b.node(children=[child], translation=[0, 0, -2], rotation=[0, math.sin(math.pi / 4), 0, math.cos(math.pi / 4)], scale=[2, 2, 2])
+    result = _import(b.doc([root]), tmp_path)
+    (shape,) = result.scene["shapes"]
+    r = np.array([[0, 0, 1], [0, 1, 0], [-1, 0, 0]])  # 90 degrees about y
+    local = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]]) * [-1, 1, 1] + [5, 0, 0]
+    expect = (local * 2) @ r.T + [0, 0, -2]
+    np.testing.assert_allclose(shape["vertices"], expect, atol=1e-6)
+    assert shape["indices"] == [[0, 2, 1], [0, 3, 2]]  # a mirroring matrix reverses the winding
+    np.testing.assert_allclose(shape["normals"][0], r @ [0, 0, 1] * np.array([1, 1, 1]), atol=1e-6)  # x mirror leaves +z alone
+
+
+def test_cameras_perspective_orthographic_and_choice_by_name(tmp_path):
+    b = quad_builder()
+    d = b.doc([])
+    d["cameras"] = [
+        {"type": "perspective", "name": "persp", "perspective": {"yfov": 0.5, "aspectRatio": 2.0, "znear": 0.1, "zfar": 50}},
+        {"type": "orthographic", "name": "ortho", "orthographic": {"xmag": 2, "ymag": 1, "znear": 0.1, "zfar": 10}},
+    ]
+    d["nodes"] = [{"mesh": 0}, {"camera": 0, "translation": [0, 1, 5]}, {"camera": 1, "translation": [0, 0, 3]}]
+    d["scenes"] = [{"nodes": [0, 1, 2]}]
+    result = _import(d, tmp_path)
+    cam = result.scene["camera"]
+    assert cam["eye"] == [0.0, 1.0, 5.0] and cam["target"] == [0.0, 1.0, 4.0] and cam["up"] == [0.0, 1.0, 0.0]
+    assert cam["fov"] == pytest.approx(math.degrees(0.5)) and (cam["near"], cam["far"]) == (0.1, 50.0)
+    assert (result.scene["film"]["width"], result.scene["film"]["height"]) == (960, 480)
+    ortho = _import(d, tmp_path, camera="ortho")
+    c = ortho.scene["camera"]
+    distance = c["eye"][2] - 3.0
+    assert c["target"] == [0.0, 0.0, 3.0] and distance > 100
+    assert math.tan(math.radians(c["fov"]) / 2) * distance == pytest.approx(1.0)  # the same ymag at the camera's plane
+    assert any("orthographic" in w for w in ortho.warnings)
+    with pytest.raises(Exception, match="no camera of that name"):
+        _import(d, tmp_path, camera="nope")
+
+
+def test_lights_punctual_photometric_conversion(tmp_path):
+    b = quad_builder()
+    d = b.doc([])
+    d["extensionsUsed"] = ["KHR_lights_punctual"]
+    d["extensions"] = {
+        "KHR_lights_punctual": {
+            "lights": [
+                {"type": "point", "color": [1, 0.5, 0], "intensity": 683},
+                {"type": "spot", "intensity": 1366, "spot": {"outerConeAngle": 0.5}},
+                {"type": "directional", "intensity": 6.83},
+            ]
+        }
+    }
+    d["nodes"] = [
+        {"mesh": 0},
+        {"translation": [1, 2, 3], "extensions": {"KHR_lights_punctual": {"light": 0}}},
+        {"translation": [0, 4, 0], "extensions": {"KHR_lights_punctual": {"light": 1}}},
+        {"rotation": [-math.sin(math.pi / 4), 0, 0, math.cos(math.pi / 4)], "extensions": {"KHR_lights_punctual": {"light": 2}}},
+    ]
+    d["scenes"] = [{"nodes": [0, 1, 2, 3]}]
+    result = _import(d, tmp_path)
+    point, spot, sun = result.scene["lights"]
+    assert point == {"type": "point", "position": [1.0, 2.0, 3.0], "intensity": [1.0, 0.5, 0.0]}  # 683 cd = 1 W/sr
+    assert spot["intensity"] == [2.0, 2.0, 2.0] and any("spot" in w for w in result.warnings)
+    # the sun points down (-z turned to -y): a point light far above, E·d² = 0.01·d²
+    pos = np.asarray(sun["position"])
+    d_ = np.linalg.norm(pos - [0.5, 0.5, 0.0])
+    assert pos[1] > 100 and sun["intensity"][0] == pytest.approx(0.01 * d_**2, rel=1e-6)
+    validate_scene(result.scene)
+
+
+def test_materials_textures_transform_emission(tmp_path):
+    (tmp_path / "base.png").write_bytes(png_bytes())
+    b = quad_builder()
+    d = b.doc([b.node(mesh=0)])
+    d["images"] = [{"uri": "base.png"}]
+    d["samplers"] = [{"magFilter": 9728, "wrapS": 33071}]
+    d["textures"] = [{"source": 0, "sampler": 0}]
+    d["materials"] = [
+        {
+            "name": "paint",
+            "pbrMetallicRoughness": {
+                "metallicFactor": 0.0,
+                "roughnessFactor": 0.5,
+                "baseColorTexture": {"index": 0, "extensions": {"KHR_texture_transform": {"offset": [0.5, 0], "scale": [2, 2]}}},
+            },
+            "emissiveFactor": [1, 1, 1],
+            "extensions": {"KHR_materials_emissive_strength": {"emissiveStrength": 3}},
+            "normalTexture": {"index": 0},
+        },
+    ]
+    d["meshes"][0]["primitives"][0]["material"] = 0
+    result = _import(d, tmp_path)
+    (shape,) = result.scene["shapes"]
+    mat = result.scene["materials"]["paint"]
+    assert mat["type"] == "blinn_phong" and mat["kd"] == {"type": "image", "file": "base.png", "colorspace": "srgb", "filter": "nearest"}
+    assert mat["exponent"] == pytest.approx(2 / 0.0625 - 2)
+    assert shape["emission"] == [3.0, 3.0, 3.0]
+    # glTF uv (0, 1) -> transform (0.5, 2) -> clfarm v-up (0.5, -1)
+    assert shape["uvs"][0] == [0.5, -1.0]
+    assert any("normalTexture" in w for w in result.warnings) and any("wrapS" in w for w in result.warnings)
+    assert result.files["base.png"].source_uri == "base.png"
+
+
+def test_transmission_is_a_dielectric_and_glb_images_are_extracted(tmp_path):
+    png = png_bytes(2, 2, (0, 255, 0))
+    b = quad_builder()
+    while len(b.blob) % 4:
+        b.blob.append(0)
+    b.d["bufferViews"].append({"buffer": 0, "byteOffset": len(b.blob), "byteLength": len(png)})
+    b.blob += png
+    d = b.doc([b.node(mesh=0)])
+    d["images"] = [{"bufferView": len(d["bufferViews"]) - 1, "mimeType": "image/png"}]
+    d["textures"] = [{"source": 0}]
+    d["materials"] = [
+        {"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}, "metallicFactor": 0}},
+        {"extensions": {"KHR_materials_transmission": {"transmissionFactor": 1}, "KHR_materials_ior": {"ior": 1.33}}},
+    ]
+    d["meshes"][0]["primitives"].append(dict(d["meshes"][0]["primitives"][0], material=1))
+    d["meshes"][0]["primitives"][0]["material"] = 0
+    result = _import(d, tmp_path)
+    assert result.files["gltf-images/image0.png"].data == png
+    glass = result.scene["materials"][result.scene["shapes"][1]["material"]]
+    assert glass == {"type": "dielectric", "ior": 1.33, "tint": [1.0, 1.0, 1.0]}
+
+
+def test_import_equals_the_same_scene_written_as_clfarm_json(tmp_path):
+    """The imported scene is the clfarm scene a user would write by hand for it (so its render is bit-identical)."""
+    b = quad_builder()
+    d = b.doc([b.node(mesh=0, translation=[0, 0, -1])])
+    d["materials"] = [{"name": "red", "pbrMetallicRoughness": {"baseColorFactor": [1, 0, 0, 1], "metallicFactor": 1, "roughnessFactor": 1}}]
+    d["meshes"][0]["primitives"][0]["material"] = 0
+    d["cameras"] = [{"type": "perspective", "perspective": {"yfov": 1.0, "znear": 0.01}}]
+    d["nodes"].append({"camera": 0, "translation": [0.5, 0.5, 1]})
+    d["scenes"][0]["nodes"].append(1)
+    result = _import(d, tmp_path, spp=4, resolution=(16, 16))
+    by_hand = {
+        "name": "test.gltf",
+        "camera": {"eye": [0.5, 0.5, 1], "target": [0.5, 0.5, 0], "up": [0, 1, 0], "fov": math.degrees(1.0), "near": 0.01, "far": 1e4},
+        "film": {"width": 16, "height": 16},
+        "integrator": {"type": "path", "spp": 4, "max_depth": 8},
+        "materials": {"red": {"type": "diffuse", "reflectance": [1, 0, 0]}},
+        "shapes": [
+            {
+                "type": "mesh",
+                "name": "nodes[0] meshes[0].primitives[0]",
+                "material": "red",
+                "vertices": [[0, 0, -1], [1, 0, -1], [1, 1, -1], [0, 1, -1]],
+                "indices": [[0, 1, 2], [0, 2, 3]],
+                "normals": [[0, 0, 1]] * 4,
+                "uvs": [[0, 0], [1, 0], [1, 1], [0, 1]],
+            }
+        ],
+        "lights": [{"type": "environment", "radiance": [1, 1, 1]}],
+    }
+    assert validate_scene(result.scene).canonical_json() == validate_scene(by_hand).canonical_json()
