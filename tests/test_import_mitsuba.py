@@ -1,0 +1,151 @@
+"""Mitsuba 3 XML import: each plugin to the expected clfarm scene; the CLI and REST paths."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from farm_fixtures import api_farm
+from test_cli import clfarm
+
+from service.importers import FolderSource, Options, import_bytes, import_path
+from service.scene import Limits, validate_scene
+
+DATA = Path(__file__).parent / "data" / "import"
+
+
+def _xml(body: str, tmp_path, **options):
+    text = f'<scene version="3.0.0">\n{body}\n</scene>'
+    (tmp_path / "s.xml").write_text(text)
+    return import_bytes("mitsuba", text.encode(), "s.xml", FolderSource(tmp_path), Limits(), Options(**options))
+
+
+def test_plugins_scene_imports_to_the_expected_clfarm_scene():
+    result, _ = import_path(DATA / "plugins.xml", options=Options(defines={"spp": "8"}))
+    s = result.scene
+    validate_scene(s)
+    assert s["integrator"] == {"type": "path", "max_depth": 6, "rr_depth": 5, "spp": 8, "seed": 0, "sampler": "independent"}
+    assert s["film"] == {"width": 48, "height": 32, "filter": {"type": "tent", "radius": 1.0}}
+    cam = s["camera"]
+    assert cam["eye"] == [0.0, 1.0, 6.0]
+    g = np.subtract(cam["target"], cam["eye"])
+    np.testing.assert_allclose(g / np.linalg.norm(g), np.array([0, -0.5, -6]) / np.linalg.norm([0, -0.5, -6]))
+    assert cam["fov"] == pytest.approx(math.degrees(2 * math.atan(math.tan(math.radians(20)) * 32 / 48)))  # fov_axis x -> vertical
+    assert s["materials"]["white"] == {"type": "diffuse", "reflectance": [0.7, 0.7, 0.7], "two_sided": True}
+    assert s["materials"]["gold"]["type"] == "conductor" and s["materials"]["gold"]["eta"][0] == pytest.approx(0.143036)
+    rect, sphere, cube, disk = s["shapes"]
+    assert rect["type"] == "rectangle" and rect["material"] == "white"
+    np.testing.assert_allclose(rect["transform"][0]["matrix"], [[5, 0, 0, 0], [0, 0, 5, 0], [0, -5, 0, 0], [0, 0, 0, 1]], atol=1e-12)
+    assert sphere["center"] == [-1.0, 0.7, 0.0] and sphere["radius"] == 0.7
+    assert cube["type"] == "box" and cube["material"]["ior"] == pytest.approx(1.5046 / 1.000277)
+    assert disk["type"] == "mesh" and len(disk["indices"]) == 64 and disk["emission"] == [4.0, 4.0, 4.0]
+    assert s["lights"] == [{"type": "point", "position": [2.0, 3.0, 2.0], "intensity": [5.0, 5.0, 5.0]}]
+    assert any("roughconductor" in w and "line 25" in w for w in result.warnings)
+
+
+def test_default_bsdf_is_one_sided_diffuse_and_no_emitter_gets_white_environment(tmp_path):
+    r = _xml('<shape type="rectangle"/>', tmp_path)
+    assert r.scene["shapes"][0]["material"] == {"type": "diffuse", "reflectance": [0.5, 0.5, 0.5], "two_sided": False}
+    assert r.scene["lights"] == [{"type": "environment", "radiance": [1.0, 1.0, 1.0]}]
+    assert any("no lights" in w for w in r.warnings) and any("no sensor" in w for w in r.warnings)
+    validate_scene(r.scene)
+
+
+@pytest.mark.parametrize(
+    "axis,expect",
+    [
+        ("x", lambda t: 2 * math.atan(t * 50 / 100)),
+        ("y", lambda t: 2 * math.atan(t)),
+        ("diagonal", lambda t: 2 * math.atan(t * 50 / math.hypot(100, 50))),
+    ],
+)
+def test_fov_axis_conversion(tmp_path, axis, expect):
+    r = _xml(
+        f'<sensor type="perspective"><float name="fov" value="30"/><string name="fov_axis" value="{axis}"/>'
+        '<film type="hdrfilm"><integer name="width" value="100"/><integer name="height" value="50"/></film></sensor>'
+        '<emitter type="constant"/>',
+        tmp_path,
+    )
+    assert r.scene["camera"]["fov"] == pytest.approx(math.degrees(expect(math.tan(math.radians(15)))))
+
+
+def test_filters_and_crop(tmp_path):
+    body = (
+        '<sensor type="perspective"><film type="hdrfilm"><integer name="width" value="64"/><integer name="height" value="64"/>'
+        '<integer name="crop_offset_x" value="8"/><integer name="crop_width" value="16"/>'
+        '<rfilter type="gaussian"><float name="stddev" value="0.25"/></rfilter></film></sensor><emitter type="constant"/>'
+    )
+    r = _xml(body, tmp_path)
+    assert r.scene["film"]["filter"] == {"type": "gaussian", "sigma": 0.25, "radius": 1.0}  # Mitsuba's radius is 4 sigma
+    assert r.scene["film"]["crop"] == {"x0": 8, "y0": 0, "x1": 24, "y1": 64}
+
+
+def test_approximations_warn_and_name_the_element(tmp_path):
+    body = """<bsdf type="roughplastic" id="p"><rgb name="diffuse_reflectance" value="0.5"/><float name="alpha" value="0.3"/></bsdf>
+<bsdf type="normalmap" id="n"><bsdf type="diffuse"/></bsdf>
+<bsdf type="thindielectric" id="t"/>
+<shape type="cube"><ref id="p"/></shape>
+<emitter type="spot"><transform name="to_world"><translate y="2"/></transform></emitter>
+<emitter type="directional"><vector name="direction" x="0" y="-1" z="0"/></emitter>
+<integrator type="volpath"/>"""
+    r = _xml(body, tmp_path)
+    w = "\n".join(r.warnings)
+    for needle in ("roughplastic", "normalmap", "thindielectric", "spot", "directional", "volpath"):
+        assert needle in w
+    assert "s.xml line 2" in w  # the roughplastic's line
+    assert r.scene["materials"]["p"]["type"] == "blinn_phong"
+    spot, sun = r.scene["lights"]
+    assert spot["position"] == [0.0, 2.0, 0.0] and sun["position"][1] > 100
+    validate_scene(r.scene)
+
+
+def test_obj_shape_file_is_copied_and_ids_choose_the_camera(tmp_path):
+    (tmp_path / "meshes").mkdir()
+    (tmp_path / "meshes" / "tri.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    body = """<sensor type="perspective" id="a"><transform name="to_world"><lookat origin="0,0,5" target="0,0,0" up="0,1,0"/></transform></sensor>
+<sensor type="thinlens" id="b"><transform name="to_world"><lookat origin="0,0,9" target="0,0,0" up="0,1,0"/></transform></sensor>
+<shape type="obj"><string name="filename" value="meshes/tri.obj"/><boolean name="flip_normals" value="true"/></shape>"""
+    r = _xml(body, tmp_path, camera="b")
+    assert r.scene["camera"]["eye"] == [0.0, 0.0, 9.0] and any("aperture" in w for w in r.warnings)
+    shape = r.scene["shapes"][0]
+    assert shape["file"] == "meshes/tri.obj" and shape["flip_normals"] is True
+    out = tmp_path / "out"
+    res = clfarm("import", tmp_path / "s.xml", "-o", out / "scene.json", "--camera", "a", "--spp", "3")
+    assert res.returncode == 0, res.stderr
+    written = json.loads((out / "scene.json").read_text())
+    assert written["camera"]["eye"] == [0.0, 0.0, 5.0] and written["integrator"]["spp"] == 3
+    assert (out / "meshes" / "tri.obj").read_text().startswith("v 0 0 0")
+
+
+def test_cli_render_in_process_takes_xml(tmp_path):
+    r = clfarm("render", DATA / "plugins.xml", "-o", tmp_path / "x.exr", "--in-process", "--spp", "1", "--resolution", "16x8")
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "x.exr").stat().st_size > 0 and "roughconductor" in r.stderr
+
+
+def test_rest_import_converts_validates_and_stores_the_scene(api_farm, tmp_path):
+    c = api_farm.client
+    obj = c.upload_asset(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    xml = (
+        b'<scene version="3.0.0">\n<default name="r" value="0.3"/>\n'
+        b'<shape type="obj"><string name="filename" value="m/tri.obj"/>'
+        b'<bsdf type="roughconductor"><string name="material" value="Cu"/></bsdf></shape>\n'
+        b'<shape type="sphere"><float name="radius" value="$r"/></shape>\n</scene>'
+    )
+    sha = c.upload_asset(xml)
+    body = {"import": {"format": "mitsuba", "asset": sha, "files": {"m/tri.obj": obj}}, "overrides": {"spp": 2, "resolution": "16x16"}}
+    resp = c.http.post("/v1/jobs", json=body)
+    assert resp.status_code == 201, resp.text
+    assert any("roughconductor" in w for w in resp.json()["warnings"])
+    job = resp.json()["id"]
+    scene = c.http.get(f"/v1/jobs/{job}/scene").json()
+    assert scene["shapes"][0]["asset"] == obj and scene["shapes"][0]["format"] == "obj"
+    assert scene["shapes"][1]["radius"] == 0.3 and scene["integrator"]["spp"] == 2 and scene["film"]["width"] == 16
+    # a file the XML names but the request does not list: 422 naming the element
+    bad = {"import": {"format": "mitsuba", "asset": sha, "files": {}}}
+    resp = c.http.post("/v1/jobs", json=bad)
+    assert resp.status_code == 422
+    assert "m/tri.obj" in resp.text and "line 3" in resp.text
