@@ -1544,6 +1544,12 @@ components:
           - type: 'null'
           title: Error
           description: why the job failed
+        warnings:
+          items:
+            type: string
+          type: array
+          title: Warnings
+          description: an imported scene's (glTF, Mitsuba XML) features that were approximated or dropped
         log:
           items:
             type: string
@@ -1768,6 +1774,12 @@ components:
           type: boolean
           title: Created
           description: false when the client token named a job submitted before
+        warnings:
+          items:
+            type: string
+          type: array
+          title: Warnings
+          description: an imported scene's (glTF, Mitsuba XML) features that were approximated or dropped
       type: object
       required:
       - id
