@@ -1,8 +1,8 @@
 """Writes the import examples beside this script: quad_and_light.gltf and spheres.xml.
 
-    python examples/import/make_examples.py
-    clfarm render examples/import/quad_and_light.gltf -o gltf.exr --in-process
-    clfarm render examples/import/spheres.xml -o xml.exr --in-process -D spp=16
+python examples/import/make_examples.py
+clfarm render examples/import/quad_and_light.gltf -o gltf.exr --in-process
+clfarm render examples/import/spheres.xml -o xml.exr --in-process -D spp=16
 """
 
 from __future__ import annotations
@@ -23,7 +23,10 @@ def gltf() -> dict:
     return {
         "asset": {"version": "2.0", "generator": "examples/import/make_examples.py"},
         "buffers": [{"byteLength": len(blob), "uri": "data:application/octet-stream;base64," + base64.b64encode(blob).decode()}],
-        "bufferViews": [{"buffer": 0, "byteOffset": 0, "byteLength": pos.nbytes}, {"buffer": 0, "byteOffset": pos.nbytes, "byteLength": idx.nbytes}],
+        "bufferViews": [
+            {"buffer": 0, "byteOffset": 0, "byteLength": pos.nbytes},
+            {"buffer": 0, "byteOffset": pos.nbytes, "byteLength": idx.nbytes},
+        ],
         "accessors": [
             {"bufferView": 0, "componentType": 5126, "count": 7, "type": "VEC3", "min": [-2, 0, -2], "max": [2, 1, 2]},
             {"bufferView": 1, "componentType": 5123, "count": 6, "type": "SCALAR"},
@@ -33,7 +36,14 @@ def gltf() -> dict:
             {"name": "floor", "pbrMetallicRoughness": {"baseColorFactor": [0.8, 0.8, 0.8, 1], "metallicFactor": 0, "roughnessFactor": 1}},
             {"name": "red", "pbrMetallicRoughness": {"baseColorFactor": [0.8, 0.1, 0.1, 1], "metallicFactor": 0, "roughnessFactor": 0.4}},
         ],
-        "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1, "material": 0}, {"attributes": {"POSITION": 0}, "indices": 2, "material": 1}]}],
+        "meshes": [
+            {
+                "primitives": [
+                    {"attributes": {"POSITION": 0}, "indices": 1, "material": 0},
+                    {"attributes": {"POSITION": 0}, "indices": 2, "material": 1},
+                ]
+            }
+        ],
         "cameras": [{"type": "perspective", "name": "main", "perspective": {"yfov": 0.8, "aspectRatio": 1.5, "znear": 0.05}}],
         "extensionsUsed": ["KHR_lights_punctual"],
         "extensions": {"KHR_lights_punctual": {"lights": [{"type": "point", "intensity": 2000}]}},

@@ -43,7 +43,7 @@ import pygltflib
 
 from ..scene import Limits
 from .errors import ImportRefused
-from .gltf_checks import Layout, accessor_layout, buffer_bytes, data_uri_bytes, decode_accessor, decode_indices, element
+from .gltf_checks import Layout, accessor_layout, buffer_bytes, data_uri_bytes, decode_accessor, decode_indices, element, integer
 from .gltf_materials import map_material
 from .result import DEFAULT_FILM, Bounds, FileEntry, ImportResult, Options, apply_options, ensure_light, framing_camera
 from .sources import Source, confine
@@ -242,10 +242,9 @@ class _GltfImport:
                 if "POSITION" not in attrs:
                     raise ImportRefused(f"{where}.attributes.POSITION: a primitive needs positions")
                 nv_max = limits.max_inline_vertices
-                layouts: dict[str, Layout | None] = {
-                    "POSITION": accessor_layout(self.doc, attrs["POSITION"], f"{where}.attributes.POSITION", ("VEC3",), FLOAT, nv_max)
-                }
-                nv = layouts["POSITION"].count
+                position = accessor_layout(self.doc, attrs["POSITION"], f"{where}.attributes.POSITION", ("VEC3",), FLOAT, nv_max)
+                layouts: dict[str, Layout] = {"POSITION": position}
+                nv = position.count
                 if "NORMAL" in attrs:
                     layouts["NORMAL"] = accessor_layout(self.doc, attrs["NORMAL"], f"{where}.attributes.NORMAL", ("VEC3",), FLOAT, nv_max)
                 if "TEXCOORD_0" in attrs:
@@ -253,7 +252,7 @@ class _GltfImport:
                         self.doc, attrs["TEXCOORD_0"], f"{where}.attributes.TEXCOORD_0", ("VEC2",), UNORM, nv_max
                     )
                 for name, lay in layouts.items():
-                    if lay is not None and lay.count != nv:
+                    if lay.count != nv:
                         raise ImportRefused(f"{where}.attributes.{name}: {lay.count} elements, but POSITION has {nv}")
                 if "COLOR_0" in attrs:
                     self.warnings.append(f"{where}.attributes.COLOR_0: vertex colours dropped (not supported yet)")
@@ -375,11 +374,12 @@ class _GltfImport:
         elif image.get("bufferView") is not None:
             bv_index = image["bufferView"]
             view = element(self.doc, "bufferViews", bv_index, f"images[{index}].bufferView")
-            buf = view.get("buffer")
+            buf = integer(view.get("buffer"), f"bufferViews[{bv_index}].buffer")
             if buf not in self.buffers:
                 self.buffers[buf] = buffer_bytes(self.doc, buf, self.blob, self.source.read)
-            start, length = int(view.get("byteOffset", 0)), int(view.get("byteLength", 0))
-            if start < 0 or length < 1 or start + length > len(self.buffers[buf]):
+            start = integer(view.get("byteOffset", 0), f"bufferViews[{bv_index}].byteOffset")
+            length = integer(view.get("byteLength"), f"bufferViews[{bv_index}].byteLength", 1)
+            if start + length > len(self.buffers[buf]):
                 raise ImportRefused(f"bufferViews[{bv_index}] (images[{index}]): its bytes lie past the end of buffers[{buf}]")
             data = self.buffers[buf][start : start + length]
         else:
@@ -421,7 +421,7 @@ class _GltfImport:
         eye = world[:3, 3]
         forward = world[:3, :3] @ np.array([0.0, 0.0, -1.0])
         up = world[:3, :3] @ np.array([0.0, 1.0, 0.0])
-        forward /= max(np.linalg.norm(forward), 1e-30)
+        forward /= max(float(np.linalg.norm(forward)), 1e-30)
         if kind == "perspective":
             p = cam.get("perspective") or {}
             yfov = float(p.get("yfov", 0.8))
@@ -487,7 +487,7 @@ class _GltfImport:
                 out.append({"type": "point", "position": position.tolist(), "intensity": radiometric})
             elif kind == "directional":
                 direction = world[:3, :3] @ np.array([0.0, 0.0, -1.0])
-                direction /= max(np.linalg.norm(direction), 1e-30)
+                direction /= max(float(np.linalg.norm(direction)), 1e-30)
                 centre = np.zeros(3) if self.bounds.empty() else (self.bounds.lo + self.bounds.hi) / 2
                 radius = 1.0 if self.bounds.empty() else max(float(np.linalg.norm(self.bounds.hi - self.bounds.lo)) / 2, 1e-3)
                 d = min(1000.0 * radius, self.limits.max_coordinate / 2)
@@ -530,7 +530,7 @@ def _material_name(mat: dict | None, index, taken: dict) -> str:
     if mat is None:
         base = "gltf-default"
     else:
-        raw = mat.get("name") if isinstance(mat.get("name"), str) else ""
+        raw = str(mat.get("name")) if isinstance(mat.get("name"), str) else ""
         base = re.sub(r"[^A-Za-z0-9_.-]+", "_", raw)[:60] or f"material{index}"
     name = base
     k = 1

@@ -26,7 +26,7 @@ WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MA
 MAX_BUFFER_BYTES = 1 << 30
 
 
-def _int(value, where: str, minimum: int = 0) -> int:
+def integer(value, where: str, minimum: int = 0) -> int:
     if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
         raise ImportRefused(f"{where}: must be an integer >= {minimum}")
     return value
@@ -69,7 +69,7 @@ def accessor_layout(doc: dict, index, where: str, types: tuple[str, ...], compon
     ctype = acc.get("componentType")
     if ctype not in components:
         raise ImportRefused(f"{path}.componentType ({where}): {ctype!r} is not one of {', '.join(map(str, components))} here")
-    count = _int(acc.get("count"), f"{path}.count", 1)
+    count = integer(acc.get("count"), f"{path}.count", 1)
     if count > max_count:
         raise ImportRefused(f"{path}.count ({where}): {count} exceeds the limit of {max_count}")
     width = WIDTH[kind]
@@ -82,9 +82,9 @@ def accessor_layout(doc: dict, index, where: str, types: tuple[str, ...], compon
     bv_path = f"bufferViews[{bv_index}]"
     buffer_index = view.get("buffer")
     buffer = element(doc, "buffers", buffer_index, f"{bv_path}.buffer")
-    buffer_length = _int(buffer.get("byteLength"), f"buffers[{buffer_index}].byteLength", 1)
-    view_offset = _int(view.get("byteOffset", 0), f"{bv_path}.byteOffset")
-    view_length = _int(view.get("byteLength"), f"{bv_path}.byteLength", 1)
+    buffer_length = integer(buffer.get("byteLength"), f"buffers[{buffer_index}].byteLength", 1)
+    view_offset = integer(view.get("byteOffset", 0), f"{bv_path}.byteOffset")
+    view_length = integer(view.get("byteLength"), f"{bv_path}.byteLength", 1)
     if view_offset + view_length > buffer_length:
         raise ImportRefused(
             f"{bv_path}: bytes [{view_offset}, {view_offset + view_length}) lie past the end of buffers[{buffer_index}] "
@@ -92,10 +92,10 @@ def accessor_layout(doc: dict, index, where: str, types: tuple[str, ...], compon
         )
     elem = width * size
     stride = view.get("byteStride")
-    stride = elem if stride is None else _int(stride, f"{bv_path}.byteStride", 1)
+    stride = elem if stride is None else integer(stride, f"{bv_path}.byteStride", 1)
     if stride < elem or stride % size or stride > 252 and stride != elem:
         raise ImportRefused(f"{bv_path}.byteStride: {stride} does not fit {path}'s {elem}-byte elements")
-    offset = _int(acc.get("byteOffset", 0), f"{path}.byteOffset")
+    offset = integer(acc.get("byteOffset", 0), f"{path}.byteOffset")
     if offset % size:
         raise ImportRefused(f"{path}.byteOffset: {offset} is not a multiple of its component size {size}")
     end = offset + stride * (count - 1) + elem
@@ -111,7 +111,7 @@ def buffer_bytes(doc: dict, index: int, glb_blob: bytes | None, read_uri) -> byt
     """The bytes of buffer ``index``: the GLB's BIN chunk, a ``data:`` URI (size checked before decoding) or a file."""
     buf = element(doc, "buffers", index, f"buffers[{index}]")
     where = f"buffers[{index}]"
-    length = _int(buf.get("byteLength"), f"{where}.byteLength", 1)
+    length = integer(buf.get("byteLength"), f"{where}.byteLength", 1)
     if length > MAX_BUFFER_BYTES:
         raise ImportRefused(f"{where}.byteLength: {length} exceeds the limit of {MAX_BUFFER_BYTES} bytes")
     uri = buf.get("uri")

@@ -205,7 +205,7 @@ class _MitsubaImport:
             direction = (
                 np.asarray(d, dtype=np.float64) if d is not None else (m[:3, :3] @ [0, 0, 1] if m is not None else np.array([0, 0, 1.0]))
             )
-            direction = direction / max(np.linalg.norm(direction), 1e-30)
+            direction = direction / max(float(np.linalg.norm(direction)), 1e-30)
 
             def make() -> dict:
                 centre = np.zeros(3) if self.bounds.empty() else (self.bounds.lo + self.bounds.hi) / 2
@@ -247,7 +247,7 @@ class _MitsubaImport:
         up = m[:3, :3] @ np.array([0.0, 1.0, 0.0])
         if np.linalg.det(m[:3, :3]) < 0:
             self.ctx.warn(sensor, "to_world mirrors the image (negative determinant); clfarm renders it unmirrored")
-        forward = forward / max(np.linalg.norm(forward), 1e-30)
+        forward = forward / max(float(np.linalg.norm(forward)), 1e-30)
         near, far = sensor.number("near_clip", 0.01), sensor.number("far_clip", 10000.0)
         t = sensor.type
         if t in ("perspective", "thinlens"):

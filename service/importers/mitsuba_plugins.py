@@ -79,8 +79,9 @@ def ior(obj: Obj, name: str, default: str) -> float:
 def rgb(obj: Obj, name: str, default: float) -> list[float]:
     value = obj.get(name, None, ("rgb", "spectrum", "float"))
     if value is None:
-        if obj.child("texture", name) is not None:
-            raise ImportRefused(f"{obj.child('texture', name).label()}: a texture is not supported for '{name}' of {obj.label()}")
+        tex = obj.child("texture", name)
+        if tex is not None:
+            raise ImportRefused(f"{tex.label()}: a texture is not supported for '{name}' of {obj.label()}")
         return [default] * 3
     return [float(value)] * 3 if isinstance(value, float) else [float(v) for v in value]
 
@@ -129,7 +130,7 @@ def _conductor(obj: Obj, ctx: Context) -> dict:
     if preset is not None and preset != "none":
         if preset not in PRESETS:
             raise ImportRefused(f"{obj.label()}: material '{preset}' is not a known conductor (e.g. Au, Ag, Cu, Al)")
-        eta, k = PRESETS[preset]
+        eta, k = list(PRESETS[preset][0]), list(PRESETS[preset][1])
     elif "eta" in obj.props or "k" in obj.props:
         eta, k = rgb(obj, "eta", 0.0), rgb(obj, "k", 1.0)
     else:
