@@ -42,6 +42,7 @@ def test_plugins_scene_imports_to_the_expected_clfarm_scene():
     assert sphere["center"] == [-1.0, 0.7, 0.0] and sphere["radius"] == 0.7
     assert cube["type"] == "box" and cube["material"]["ior"] == pytest.approx(1.5046 / 1.000277)
     assert disk["type"] == "mesh" and len(disk["indices"]) == 64 and disk["emission"] == [4.0, 4.0, 4.0]
+    assert disk["material"] == {"type": "diffuse", "reflectance": [0.0, 0.0, 0.0], "two_sided": False}  # Mitsuba: black on an emitter
     assert s["lights"] == [{"type": "point", "position": [2.0, 3.0, 2.0], "intensity": [5.0, 5.0, 5.0]}]
     assert any("roughconductor" in w and "line 25" in w for w in result.warnings)
 

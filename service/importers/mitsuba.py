@@ -19,7 +19,7 @@ integrator. This module places the rest:
   (the same [−1, 1]² in z = 0 as clfarm's), ``cube`` (box [−1, 1]³),
   ``sphere`` (center, radius), ``disk`` (a 64-triangle fan, warning), each
   with ``to_world`` as a matrix step and ``flip_normals``; the shape's BSDF
-  (a shape without one gets Mitsuba's default: one-sided diffuse 0.5) and an
+  (a shape without one gets Mitsuba's default: one-sided diffuse 0.5, black on an emitter) and an
   ``area`` emitter as the shape's one-sided ``emission``.
 * emitters ``point``, ``constant``; ``spot``, ``directional``, ``envmap`` approximated
   (see `mitsuba_plugins`). No emitter at all: a white constant environment (warning).
@@ -162,12 +162,14 @@ class _MitsubaImport:
         if bsdfs:
             b = bsdfs[0]
             out["material"] = b.id if b.id is not None and b.id in materials else bsdf(b, self.ctx)
-        else:
-            out["material"] = {"type": "diffuse", "reflectance": [0.5, 0.5, 0.5], "two_sided": False}  # Mitsuba's default BSDF
         for e in obj.children_of("emitter"):
             if e.type != "area":
                 raise ImportRefused(f"{e.label()}: only an area emitter can be attached to a shape")
             out["emission"] = rgb(e, "radiance", 1.0)
+        if not bsdfs:
+            # Mitsuba's default BSDF: one-sided diffuse 0.5, or black on an emitter (src/render/shape.cpp)
+            grey = 0.0 if "emission" in out else 0.5
+            out["material"] = {"type": "diffuse", "reflectance": [grey] * 3, "two_sided": False}
         for tag in ("medium", "sensor"):
             if obj.children_of(tag):
                 raise ImportRefused(f"{obj.children_of(tag)[0].label()}: a <{tag}> inside a shape is not supported")

@@ -1,0 +1,215 @@
+"""Mitsuba 3's own renders of the XML scenes the importer's tests compare against.
+
+``python -m bench.mitsuba_import_references`` writes, for every scene in
+tests/data/import/mitsuba/*.xml, Mitsuba 3.9.1's render (variant scalar_rgb,
+the scene's own film, ``--spp`` samples, 1024 by default) as ``NAME.exr`` beside it;
+tests/test_import_mitsuba_reference.py imports each XML, renders it with clfarm and
+compares. ``cornell_box.xml`` is ``mi.cornell_box()`` written out as XML by
+`dict_to_xml` (Mitsuba 3.9.1 has no XML writer of its own), at 64×64; the
+other scenes (and the meshes they name) are written by `write_scenes`.
+Needs the ``bench`` extra (``pip install -e '.[bench]'``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+FOLDER = Path(__file__).resolve().parent.parent / "tests" / "data" / "import" / "mitsuba"
+
+
+def _value_xml(name: str, value, indent: str) -> str:
+    import mitsuba as mi
+
+    if isinstance(value, mi.ScalarTransform4f):
+        rows = np.array(value.matrix, dtype=np.float64).reshape(4, 4)
+        text = " ".join(f"{v:.9g}" for v in rows.ravel())
+        return f'{indent}<transform name="{name}">\n{indent}    <matrix value="{text}"/>\n{indent}</transform>\n'
+    if isinstance(value, bool):
+        return f'{indent}<boolean name="{name}" value="{str(value).lower()}"/>\n'
+    if isinstance(value, int):
+        return f'{indent}<integer name="{name}" value="{value}"/>\n'
+    if isinstance(value, float):
+        return f'{indent}<float name="{name}" value="{value:.9g}"/>\n'
+    if isinstance(value, str):
+        return f'{indent}<string name="{name}" value="{value}"/>\n'
+    if isinstance(value, dict) and value.get("type") == "rgb":
+        v = ", ".join(f"{c:.9g}" for c in value["value"])
+        return f'{indent}<rgb name="{name}" value="{v}"/>\n'
+    raise TypeError(f"{name}: cannot write {value!r}")
+
+
+TAGS = {"integrator", "sensor", "film", "sampler", "rfilter", "bsdf", "emitter", "texture"}
+SHAPES = {"rectangle", "cube", "sphere", "obj", "ply", "disk"}
+
+
+def _object_xml(key: str, d: dict, indent: str, top: bool) -> str:
+    kind = d["type"]
+    if kind == "ref":
+        return f'{indent}<ref id="{d["id"]}"/>\n'
+    tag = "shape" if kind in SHAPES else key if key in TAGS else None
+    if tag is None:  # a top-level BSDF named by its key (mi.cornell_box's materials)
+        tag = "bsdf"
+    ident = f' id="{key}"' if top else ""
+    name = f' name="{key}"' if (not top and tag == "texture") else ""
+    out = f'{indent}<{tag} type="{kind}"{ident}{name}>\n'
+    for k, v in d.items():
+        if k == "type":
+            continue
+        if isinstance(v, dict) and v.get("type") not in (None, "rgb"):
+            out += _object_xml(k, v, indent + "    ", False)
+        else:
+            out += _value_xml(k, v, indent + "    ")
+    return out + f"{indent}</{tag}>\n"
+
+
+def dict_to_xml(scene: dict) -> str:
+    """A Mitsuba scene dictionary (as mi.cornell_box() makes) as Mitsuba 3 XML."""
+    body = "".join(_object_xml(k, v, "    ", True) for k, v in scene.items() if k != "type")
+    return f'<scene version="3.0.0">\n{body}</scene>\n'
+
+
+def cornell_xml(size: int = 64) -> str:
+    import mitsuba as mi
+
+    mi.set_variant("scalar_rgb")
+    d = mi.cornell_box()
+    d["sensor"]["film"]["width"] = d["sensor"]["film"]["height"] = size
+    d["sensor"].pop("focus_distance", None)  # a thin lens parameter the pinhole perspective sensor ignores
+    return dict_to_xml(d)
+
+
+SENSOR = """    <integrator type="path"><integer name="max_depth" value="8"/></integrator>
+    <sensor type="perspective">
+        <float name="fov" value="{fov}"/>
+        <transform name="to_world"><lookat origin="{origin}" target="{target}" up="0, 1, 0"/></transform>
+        <sampler type="independent"><integer name="sample_count" value="64"/></sampler>
+        <film type="hdrfilm"><integer name="width" value="64"/><integer name="height" value="48"/>
+            <rfilter type="{rfilter}"/></film>
+    </sensor>
+"""
+
+METALS = f"""<scene version="3.0.0">
+{SENSOR.format(fov=45, origin="0, 1.5, 5", target="0, 0.5, 0", rfilter="box")}
+    <bsdf type="diffuse" id="floor"><rgb name="reflectance" value="0.5, 0.5, 0.45"/></bsdf>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="4"/><rotate x="1" angle="-90"/></transform>
+        <ref id="floor"/>
+    </shape>
+    <shape type="sphere"><point name="center" x="-1.1" y="0.6" z="0"/><float name="radius" value="0.6"/>
+        <bsdf type="conductor"><string name="material" value="Au"/></bsdf></shape>
+    <shape type="sphere"><point name="center" x="0.3" y="0.5" z="0.5"/><float name="radius" value="0.5"/>
+        <bsdf type="conductor"><rgb name="eta" value="0.2, 0.9, 1.1"/><rgb name="k" value="3.9, 2.4, 2.1"/></bsdf></shape>
+    <shape type="sphere">
+        <transform name="to_world"><scale value="0.45"/><translate x="1.4" y="0.45" z="-0.3"/></transform>
+        <bsdf type="conductor"/></shape>
+    <emitter type="point"><point name="position" x="2" y="4" z="3"/><rgb name="intensity" value="30"/></emitter>
+    <emitter type="constant"><rgb name="radiance" value="0.3, 0.35, 0.4"/></emitter>
+</scene>
+"""
+
+GLASS = f"""<scene version="3.0.0">
+{SENSOR.format(fov=40, origin="0, 2, 5", target="0, 0.4, 0", rfilter="tent")}
+    <bsdf type="twosided" id="floor"><bsdf type="diffuse"><rgb name="reflectance" value="0.7"/></bsdf></bsdf>
+    <shape type="rectangle">
+        <transform name="to_world"><rotate x="1" angle="-90"/><scale value="3"/></transform>
+        <ref id="floor"/>
+    </shape>
+    <shape type="sphere"><point name="center" x="-0.8" y="0.6" z="0"/><float name="radius" value="0.6"/>
+        <bsdf type="dielectric"><float name="int_ior" value="1.5"/><float name="ext_ior" value="1.0"/></bsdf></shape>
+    <shape type="obj"><string name="filename" value="meshes/tetra.obj"/>
+        <transform name="to_world"><scale value="0.6"/><rotate y="1" angle="30"/><translate x="0.9" y="0.02"/></transform>
+        <bsdf type="diffuse"><rgb name="reflectance" value="0.8, 0.3, 0.1"/></bsdf></shape>
+    <shape type="ply"><string name="filename" value="meshes/quad.ply"/>
+        <transform name="to_world"><translate z="-1.5"/></transform>
+        <bsdf type="diffuse"><rgb name="reflectance" value="0.2, 0.4, 0.8"/></bsdf></shape>
+    <shape type="cube">
+        <transform name="to_world"><scale value="0.3"/><translate x="0.1" y="0.32" z="1"/></transform>
+        <bsdf type="dielectric"/></shape>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="0.8"/><rotate x="1" angle="90"/><translate y="3"/></transform>
+        <emitter type="area"><rgb name="radiance" value="12, 11, 9"/></emitter>
+    </shape>
+</scene>
+"""
+
+# Per-corner normals given: without them Mitsuba smooths a mesh's vertex normals, clfarm shades it flat.
+TETRA_OBJ = """v 0 0 0
+v 1 0 0
+v 0 1.4 0
+v 0 0 1
+vn 0 0 -1
+vn 0 -1 0
+vn -1 0 0
+vn 0.63116874 0.45083482 0.63116874
+f 1//1 3//1 2//1
+f 1//2 2//2 4//2
+f 1//3 4//3 3//3
+f 2//4 3//4 4//4
+"""
+
+QUAD_PLY = """ply
+format ascii 1.0
+element vertex 4
+property float x
+property float y
+property float z
+element face 2
+property list uchar int vertex_indices
+end_header
+-1.5 0 0
+1.5 0 0
+1.5 1.5 0
+-1.5 1.5 0
+3 0 1 2
+3 0 2 3
+"""
+
+
+def write_scenes() -> None:
+    (FOLDER / "meshes").mkdir(parents=True, exist_ok=True)
+    (FOLDER / "meshes" / "tetra.obj").write_text(TETRA_OBJ)
+    (FOLDER / "meshes" / "quad.ply").write_text(QUAD_PLY)
+    (FOLDER / "metals.xml").write_text(METALS)
+    (FOLDER / "glass.xml").write_text(GLASS)
+    (FOLDER / "cornell_box.xml").write_text(cornell_xml())
+
+
+def render(path: Path, spp: int) -> tuple[np.ndarray, float]:
+    import mitsuba as mi
+
+    mi.set_variant("scalar_rgb")
+    scene = mi.load_file(str(path))
+    t0 = time.perf_counter()
+    image = mi.render(scene, spp=spp, seed=0)
+    return np.array(image, dtype=np.float32)[..., :3], time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--spp", type=int, default=1024)
+    ap.add_argument("--only", default=None, help="one scene's name (e.g. metals)")
+    args = ap.parse_args()
+    write_scenes()
+    import OpenImageIO as oiio
+
+    for path in sorted(FOLDER.glob("*.xml")):
+        if args.only and path.stem != args.only:
+            continue
+        img, seconds = render(path, args.spp)
+        out_path = str(path.with_suffix(".exr"))
+        spec = oiio.ImageSpec(img.shape[1], img.shape[0], 3, oiio.FLOAT)
+        spec.attribute("compression", "zip")
+        spec.attribute("clfarm:reference", f"mitsuba 3 scalar_rgb {path.name} spp={args.spp}")
+        out = oiio.ImageOutput.create(out_path)
+        out.open(out_path, spec)
+        out.write_image(img)
+        out.close()
+        print(f"{out_path}: {args.spp} spp in {seconds:.1f} s, channel means {img.mean(axis=(0, 1)).round(5).tolist()}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,65 @@
+"""Mitsuba XML scenes rendered by clfarm after import agree with Mitsuba 3's own renders of the same XML.
+
+tests/data/import/mitsuba/NAME.exr is Mitsuba 3.9.1's render (scalar_rgb, 1024 spp) of
+NAME.xml beside it, made by ``python -m bench.mitsuba_import_references``: the plugins whose
+mapping is exact today (diffuse one- and two-sided, conductor presets / eta-k / the default
+mirror, dielectric, area / point / constant emitters, perspective with fov_axis x and smaller,
+rectangle / cube / sphere / obj / ply, box / tent / gaussian filters) and Mitsuba's own
+``cornell_box``. The references are stored, so nothing here needs Mitsuba. Ours must agree in
+every channel's mean (0.5 %) and block by block, as tests/test_cornell_reference.py asks.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from service.importers import Options, import_path
+from service.scene import validate_scene
+from worker.assets import AssetSource
+from worker.render import render_frame
+
+FOLDER = Path(__file__).parent / "data" / "import" / "mitsuba"
+SCENES = ["cornell_box", "metals", "glass"]
+SPP = 512
+
+
+def _reference(name: str) -> np.ndarray:
+    import OpenImageIO as oiio
+
+    buf = oiio.ImageBuf(str(FOLDER / f"{name}.exr"))
+    return np.asarray(buf.get_pixels(oiio.FLOAT), np.float64)[..., :3]
+
+
+def _blocks(a: np.ndarray, k: int) -> np.ndarray:
+    h, w, c = a.shape
+    return a[: h // k * k, : w // k * k].reshape(h // k, k, w // k, k, c).mean(axis=(1, 3))
+
+
+@pytest.fixture(scope="module", params=SCENES)
+def ours_and_reference(request):
+    result, _ = import_path(FOLDER / f"{request.param}.xml", options=Options(spp=SPP))
+    scene = validate_scene(result.scene)
+    image, _ = render_frame(scene, AssetSource(base_dir=FOLDER))
+    return request.param, image.rgba[..., :3].astype(np.float64), _reference(request.param), result.warnings
+
+
+def test_exact_plugins_import_without_warnings(ours_and_reference):
+    name, _, _, warnings = ours_and_reference
+    assert warnings == [], f"{name}: {warnings}"
+
+
+def test_channel_means_agree(ours_and_reference):
+    name, ours, ref, _ = ours_and_reference
+    assert ours.shape == ref.shape
+    np.testing.assert_allclose(ours.mean(axis=(0, 1)), ref.mean(axis=(0, 1)), rtol=5e-3, err_msg=name)
+
+
+def test_16x16_block_errors_are_noise_sized(ours_and_reference):
+    name, ours, ref, _ = ours_and_reference
+    bo, br = _blocks(ours, 16), _blocks(ref, 16)
+    rel = np.abs(bo - br) / (br + 0.05)
+    assert rel.mean() < 0.005, f"{name}: mean relative error of 16x16 blocks {rel.mean():.4f}"
+    assert rel.max() < 0.04, f"{name}: worst 16x16 block {rel.max():.4f}"
