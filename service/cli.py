@@ -222,11 +222,16 @@ def submit(
     defines: list[str] | None = _DEFINES,
 ):
     """Upload the scene's meshes and submit it (a .gltf/.glb/.xml is imported first); prints the job id."""
-    from .importers.cli_commands import importable, options_of
+    from .importers import format_of
+    from .importers.cli_commands import options_of, submit_importable
 
     settings = _settings(ctx)
-    with _client(settings) as client, importable(scene, options_of(spp, resolution, camera, integrator, defines), settings.limits) as scene:
-        res = _submit(settings, client, scene, priority, spp, client_token)
+    with _client(settings) as client:
+        if format_of(scene) is not None:
+            options = options_of(spp, resolution, camera, integrator, defines)
+            res = submit_importable(client, scene, options, settings.limits, priority, client_token)
+        else:
+            res = _submit(settings, client, scene, priority, spp, client_token)
         out.print(res["id"])
         if wait:
             raise typer.Exit(_report_end(_watch(client, res["id"])))

@@ -2,10 +2,17 @@
 
 `import_to` converts a file and writes the clfarm scene and the files it needs
 (copied from beside the original, or extracted from a .glb) next to the output
-JSON, printing the warnings. `importable` is the hook: a context manager that,
-for an importable file, imports it into a temporary folder and yields the
-converted scene's path (for a clfarm JSON it yields the path unchanged), so that
-``submit`` and ``render`` then proceed exactly as for a JSON scene.
+JSON, printing the warnings. `importable` is ``render``'s hook: a context
+manager that, for an importable file, imports it into a temporary folder and
+yields the converted scene's path (for a clfarm JSON it yields the path
+unchanged), so that it then proceeds exactly as for a JSON scene.
+
+`submit_importable` is ``submit``'s: the file is imported here first (so a
+refusal or a bad scene costs no upload, and the warnings show at once), then
+the original and every file the import read (buffers, images, meshes,
+included XML) are uploaded as assets and the farm is sent an import request
+(``{"import": ..., "overrides": ...}``): the farm converts it with the same
+code and keeps the warnings on the job.
 """
 
 from __future__ import annotations
@@ -18,7 +25,8 @@ from pathlib import Path
 from rich.console import Console
 
 from ..scene import Limits, validate_scene
-from . import Options, format_of, import_path, parse_defines, parse_resolution, write_imported
+from . import Options, format_of, import_bytes, import_path, parse_defines, parse_resolution, write_imported
+from .sources import FolderSource, confine
 
 console = Console(stderr=True)
 
@@ -56,3 +64,51 @@ def importable(scene: Path, options: Options, limits: Limits) -> Iterator[Path]:
         out = Path(tmp) / (Path(scene).stem + ".json")
         import_to(Path(scene), out, options, limits)
         yield out
+
+
+class RecordingSource(FolderSource):
+    """A folder source that remembers every file the import read (to upload them)."""
+
+    def __init__(self, root: Path):
+        super().__init__(root)
+        self.seen: set[str] = set()
+
+    def read(self, uri: str, where: str) -> bytes:
+        data = super().read(uri, where)
+        self.seen.add(confine(uri, where))
+        return data
+
+    def exists(self, uri: str, where: str) -> bool:
+        found = super().exists(uri, where)
+        if found:
+            self.seen.add(confine(uri, where))
+        return found
+
+
+def submit_importable(client, scene: Path, options: Options, limits: Limits, priority: int, client_token: str | None) -> dict:
+    """Upload a .gltf/.glb/.xml and the files it references and submit it as an import request."""
+    fmt = format_of(scene)
+    try:
+        data = Path(scene).read_bytes()
+    except OSError as e:
+        raise FileNotFoundError(f"cannot read {scene}: {e.strerror}") from None
+    source = RecordingSource(Path(scene).parent)
+    result = import_bytes(fmt or "", data, Path(scene).name, source, limits, options, key=str(Path(scene).resolve()))
+    validate_scene(result.scene, limits)
+    show_warnings(result.warnings)
+    files = {uri: client.upload_asset(source.read(uri, uri)) for uri in sorted(source.seen)}
+    overrides: dict = {}
+    if options.spp is not None:
+        overrides["spp"] = options.spp
+    if options.resolution is not None:
+        overrides["resolution"] = list(options.resolution)
+    if options.camera is not None:
+        overrides["camera"] = options.camera
+    if options.integrator is not None:
+        overrides["integrator"] = options.integrator
+    if options.defines:
+        overrides["defines"] = options.defines
+    request = {"import": {"format": fmt, "asset": client.upload_asset(data), "files": files, "name": Path(scene).name}}
+    if overrides:
+        request["overrides"] = overrides
+    return client.submit(request, priority=priority, client_token=client_token)

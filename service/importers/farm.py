@@ -2,11 +2,12 @@
 
 The body of ``POST /v1/jobs`` may be, instead of a scene::
 
-    {"import": {"format": "gltf" | "mitsuba", "asset": SHA, "files": {"relative/uri": SHA, ...}},
+    {"import": {"format": "gltf" | "mitsuba", "asset": SHA, "files": {"relative/uri": SHA, ...}, "name": "scene.glb"},
      "overrides": {"spp": 64, "resolution": "640x480", "camera": "Main", "integrator": "path", "defines": {"n": "1"}}}
 
 ``asset`` is the uploaded .gltf/.glb/.xml; ``files`` the uploaded files it
-references, by the URI it uses (nothing else can be read). `convert_import`
+references, by the URI it uses (nothing else can be read); ``name``
+(optional) the original's file name, for messages and the scene's name. `convert_import`
 runs the same importer as the CLI (`import_bytes` over an `UploadedSource`),
 then names every file of the result by asset: a referenced one by its
 uploaded sha256, one the importer made (an image a .glb embeds) by storing it
@@ -56,9 +57,9 @@ def convert_import(
     req = doc["import"]
     if not isinstance(req, dict):
         raise ImportRefused("import: must be an object with format, asset and files")
-    unknown = sorted(set(req) - {"format", "asset", "files"})
+    unknown = sorted(set(req) - {"format", "asset", "files", "name"})
     if unknown:
-        raise ImportRefused(f"import.{unknown[0]}: unknown key (format, asset, files)")
+        raise ImportRefused(f"import.{unknown[0]}: unknown key (format, asset, files, name)")
     fmt = req.get("format")
     if fmt not in FORMATS:
         raise ImportRefused(f"import.format: must be one of {', '.join(FORMATS)}")
@@ -72,7 +73,9 @@ def convert_import(
         if not usable(sha):
             raise ImportRefused(f"{uri}: unknown asset {sha} (upload it with POST /v1/assets)")
     source = UploadedSource(files, read_asset)
-    label = "the imported glTF" if fmt == "gltf" else "scene.xml"
+    label = req.get("name", "scene.glb" if fmt == "gltf" else "scene.xml")
+    if not isinstance(label, str) or not 0 < len(label) <= 200 or "/" in label or "\\" in label:
+        raise ImportRefused("import.name: must be a file name (1-200 characters, no slashes)")
     result = import_bytes(fmt, read_asset(asset), label, source, limits, Options.from_overrides(doc.get("overrides")))
     by_name: dict[str, str] = {}
     made: set[str] = set()
