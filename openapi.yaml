@@ -267,11 +267,14 @@ paths:
           description: Service Unavailable
       requestBody:
         required: true
-        description: the scene to render (see the Scene schema); meshes are named by asset sha256
+        description: the scene to render (see the Scene schema; meshes are named by asset sha256), or an import request naming
+          an uploaded glTF or Mitsuba XML scene (see ImportRequest)
         content:
           application/json:
             schema:
-              $ref: '#/components/schemas/Scene'
+              oneOf:
+              - $ref: '#/components/schemas/Scene'
+              - $ref: '#/components/schemas/ImportRequest'
     get:
       tags:
       - jobs
@@ -3846,6 +3849,103 @@ components:
       - camera
       - film
       title: Scene
+      type: object
+    ImportOverrides:
+      additionalProperties: false
+      properties:
+        spp:
+          anyOf:
+          - minimum: 1
+            type: integer
+          - type: 'null'
+          default: null
+          description: samples per pixel
+          title: Spp
+        resolution:
+          anyOf:
+          - type: string
+          - items:
+              type: integer
+            type: array
+          - type: 'null'
+          default: null
+          description: 'the film''s size: ''WxH'' or [W, H]'
+          title: Resolution
+        camera:
+          anyOf:
+          - type: string
+          - type: 'null'
+          default: null
+          description: 'the camera (glTF: its or its node''s name; Mitsuba: the sensor''s id)'
+          title: Camera
+        integrator:
+          anyOf:
+          - enum:
+            - path
+            - photon
+            type: string
+          - type: 'null'
+          default: null
+          description: instead of the file's integrator
+          title: Integrator
+        defines:
+          additionalProperties:
+            type: string
+          description: Mitsuba parameters ($name), as -D name=value
+          title: Defines
+          type: object
+      title: ImportOverrides
+      type: object
+    ImportSpec:
+      additionalProperties: false
+      properties:
+        format:
+          description: 'gltf: a .gltf or .glb; mitsuba: a Mitsuba 3 .xml'
+          enum:
+          - gltf
+          - mitsuba
+          title: Format
+          type: string
+        asset:
+          description: sha256 of the uploaded scene file
+          pattern: ^[0-9a-f]{64}$
+          title: Asset
+          type: string
+        files:
+          additionalProperties:
+            type: string
+          description: 'every file it references: its relative URI -> the upload''s sha256'
+          title: Files
+          type: object
+        name:
+          anyOf:
+          - maxLength: 200
+            type: string
+          - type: 'null'
+          default: null
+          description: the original file's name (messages, the scene's name)
+          title: Name
+      required:
+      - format
+      - asset
+      title: ImportSpec
+      type: object
+    ImportRequest:
+      additionalProperties: false
+      description: POST /v1/jobs with a glTF or Mitsuba scene instead of a clfarm scene.
+      properties:
+        import:
+          $ref: '#/components/schemas/ImportSpec'
+          description: the uploaded scene file and the files it references
+        overrides:
+          anyOf:
+          - $ref: '#/components/schemas/ImportOverrides'
+          - type: 'null'
+          default: null
+          description: the CLI's --spp, --resolution, --camera, --integrator, -D
+      required:
+      - import
+      title: ImportRequest
       type: object
   securitySchemes:
     clientToken:

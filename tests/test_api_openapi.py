@@ -16,7 +16,9 @@ def test_openapi_yaml_matches_the_app():
 def test_the_job_submission_is_described_as_a_scene_body():
     doc = document()
     body = doc["paths"]["/v1/jobs"]["post"]["requestBody"]["content"]["application/json"]["schema"]
-    assert body == {"$ref": "#/components/schemas/Scene"}
+    # a clfarm scene, or an import request naming an uploaded glTF / Mitsuba XML scene (service/importers/farm.py)
+    assert body == {"oneOf": [{"$ref": "#/components/schemas/Scene"}, {"$ref": "#/components/schemas/ImportRequest"}]}
+    assert "import" in doc["components"]["schemas"]["ImportRequest"]["properties"]
     scene = doc["components"]["schemas"]["Scene"]
     assert {"camera", "film"} <= set(scene["required"])
     assert "Sphere" in doc["components"]["schemas"]

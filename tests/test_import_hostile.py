@@ -98,6 +98,31 @@ def test_node_cycle_and_index_out_of_range(tmp_path):
     _refused(lambda: _gltf(d, tmp_path), "nodes[0].mesh", "not an index of meshes")
 
 
+@pytest.mark.parametrize(
+    "patch",
+    [
+        {"cameras": [{"type": "perspective", "perspective": {"yfov": "wide"}}]},
+        {"materials": [{"pbrMetallicRoughness": {"metallicFactor": "shiny"}}]},
+        {"nodes": [{"mesh": 0, "translation": ["x", 0, 0]}]},
+        {"accessors": [{"count": "many"}]},
+    ],
+)
+def test_values_of_the_wrong_type_are_refused_not_crashes(tmp_path, patch):
+    d = quad_builder().doc([0])
+    d["nodes"] = [{"mesh": 0}, {"camera": 0}]
+    d["scenes"] = [{"nodes": [0, 1]}]
+    d["meshes"][0]["primitives"][0]["material"] = 0
+    d["materials"] = [{}]
+    d["cameras"] = [{"type": "perspective", "perspective": {"yfov": 1.0}}]
+    for k, v in patch.items():
+        if k == "accessors":
+            d[k][0].update(v[0])
+        else:
+            d[k] = v if k != "nodes" else v + [{"camera": 0}]
+    with pytest.raises(ImportRefused):
+        _gltf(d, tmp_path)
+
+
 def test_garbage_glb(tmp_path):
     with pytest.raises(ImportRefused, match="not a valid glTF"):
         import_bytes("gltf", b"glTF\x02\x00\x00\x00\xff\xff", "x.glb", FolderSource(tmp_path))

@@ -72,6 +72,11 @@ def _openapi(app: FastAPI):
         schemas = doc.setdefault("components", {}).setdefault("schemas", {})
         schemas.update(schema.pop("$defs", {}))
         schemas["Scene"] = schema
+        from ..importers.farm import ImportRequest
+
+        imported = ImportRequest.model_json_schema(ref_template="#/components/schemas/{model}", by_alias=True)
+        schemas.update(imported.pop("$defs", {}))
+        schemas["ImportRequest"] = imported
         # The session cookie authorizes only GET and HEAD (see deps): say so per operation.
         for ops in doc.get("paths", {}).values():
             for method, op in ops.items():

@@ -16,6 +16,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+
 from ..scene import DEFAULT_LIMITS, Limits
 from .errors import ImportRefused
 from .gltf import import_gltf
@@ -57,11 +59,18 @@ def import_bytes(
     key: str | None = None,
 ) -> ImportResult:
     options = options or Options()
-    if fmt == "gltf":
-        return import_gltf(data, label, source, limits, options)
-    if fmt == "mitsuba":
+    if fmt not in ("gltf", "mitsuba"):
+        raise ImportRefused(f"import.format: '{fmt}' is not gltf or mitsuba")
+    try:
+        if fmt == "gltf":
+            return import_gltf(data, label, source, limits, options)
         return import_mitsuba(data, label, source, limits, options, key)
-    raise ImportRefused(f"import.format: '{fmt}' is not gltf or mitsuba")
+    except ImportRefused:
+        raise
+    except (TypeError, ValueError, KeyError, IndexError, AttributeError, OverflowError, np.linalg.LinAlgError) as e:
+        # The checks name the element wherever a value is read; a value of a type no check expected
+        # (a string where glTF has a number) still gets a refusal, not a crash.
+        raise ImportRefused(f"{label}: a malformed value ({type(e).__name__}: {e})") from None
 
 
 def import_path(path: Path, limits: Limits = DEFAULT_LIMITS, options: Options | None = None) -> tuple[ImportResult, FolderSource]:

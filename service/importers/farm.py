@@ -21,6 +21,9 @@ from __future__ import annotations
 import hashlib
 import posixpath
 from collections.abc import Callable
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
 
 from ..scene import Limits
 from . import import_bytes
@@ -29,6 +32,34 @@ from .result import Options
 from .sources import UploadedSource
 
 MAX_FILES = 10_000
+
+
+# -- the request's documentation (OpenAPI); `convert_import` checks the body itself, naming each field ------------
+class ImportSpec(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    format: Literal["gltf", "mitsuba"] = Field(description="gltf: a .gltf or .glb; mitsuba: a Mitsuba 3 .xml")
+    asset: str = Field(pattern="^[0-9a-f]{64}$", description="sha256 of the uploaded scene file")
+    files: dict[str, str] = Field(default_factory=dict, description="every file it references: its relative URI -> the upload's sha256")
+    name: str | None = Field(default=None, max_length=200, description="the original file's name (messages, the scene's name)")
+
+
+class ImportOverrides(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    spp: int | None = Field(default=None, ge=1, description="samples per pixel")
+    resolution: str | list[int] | None = Field(default=None, description="the film's size: 'WxH' or [W, H]")
+    camera: str | None = Field(default=None, description="the camera (glTF: its or its node's name; Mitsuba: the sensor's id)")
+    integrator: Literal["path", "photon"] | None = Field(default=None, description="instead of the file's integrator")
+    defines: dict[str, str] = Field(default_factory=dict, description="Mitsuba parameters ($name), as -D name=value")
+
+
+class ImportRequest(BaseModel):
+    """POST /v1/jobs with a glTF or Mitsuba scene instead of a clfarm scene."""
+
+    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+    import_: ImportSpec = Field(alias="import", description="the uploaded scene file and the files it references")
+    overrides: ImportOverrides | None = Field(default=None, description="the CLI's --spp, --resolution, --camera, --integrator, -D")
+
+
 _SHA = set("0123456789abcdef")
 FORMATS = ("gltf", "mitsuba")
 

@@ -42,8 +42,13 @@ JobPath = Path(..., pattern=JOB_PATTERN, description="job id")
 _SCENE_BODY = {
     "requestBody": {
         "required": True,
-        "description": "the scene to render (see the Scene schema); meshes are named by asset sha256",
-        "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Scene"}}},
+        "description": "the scene to render (see the Scene schema; meshes are named by asset sha256), "
+        "or an import request naming an uploaded glTF or Mitsuba XML scene (see ImportRequest)",
+        "content": {
+            "application/json": {
+                "schema": {"oneOf": [{"$ref": "#/components/schemas/Scene"}, {"$ref": "#/components/schemas/ImportRequest"}]}
+            }
+        },
     }
 }
 
