@@ -225,3 +225,7 @@ def test_import_equals_the_same_scene_written_as_clfarm_json(tmp_path):
         "lights": [{"type": "environment", "radiance": [1, 1, 1]}],
     }
     assert validate_scene(result.scene).canonical_json() == validate_scene(by_hand).canonical_json()
+    from farm_fixtures import render_in_process
+
+    ours, theirs = render_in_process(result.scene), render_in_process(by_hand)
+    assert np.array_equal(ours.rgba, theirs.rgba) and ours.rgba[..., 0].max() > 0  # bit-identical, and not black

@@ -114,6 +114,7 @@ def test_obj_shape_file_is_copied_and_ids_choose_the_camera(tmp_path):
     assert r.scene["camera"]["eye"] == [0.0, 0.0, 9.0] and any("aperture" in w for w in r.warnings)
     shape = r.scene["shapes"][0]
     assert shape["file"] == "meshes/tri.obj" and shape["flip_normals"] is True
+    assert any("has no normals" in w for w in r.warnings)  # Mitsuba would smooth them
     out = tmp_path / "out"
     res = clfarm("import", tmp_path / "s.xml", "-o", out / "scene.json", "--camera", "a", "--spp", "3")
     assert res.returncode == 0, res.stderr

@@ -127,6 +127,8 @@ class _MitsubaImport:
             self.pending_meshes.append((uri, t, m))
             if obj.get("face_normals", False, ("boolean",)):
                 self.ctx.warn(obj, "face_normals dropped (the file's vertex normals, if any, are used)")
+            elif not _has_normals(self.source.read(uri, obj.label()), t):
+                self.ctx.warn(obj, f"'{uri}' has no normals: Mitsuba smooths them, clfarm shades the triangles flat")
         elif t == "rectangle":
             out = {"type": "rectangle", "transform": [{"matrix": _rows(m)}]}
             self.bounds.add(_apply(m, [[-1, -1, 0], [1, 1, 0], [-1, 1, 0], [1, -1, 0]]))
@@ -324,6 +326,14 @@ def vertical_fov(fov: float, axis: str, width: int, height: int, sensor: Obj) ->
     if axis == "diagonal":
         return math.degrees(2.0 * math.atan(t * height / math.hypot(width, height)))
     raise ImportRefused(f"{sensor.label()}: fov_axis '{axis}' is not x, y, diagonal, smaller or larger")
+
+
+def _has_normals(data: bytes, fmt: str) -> bool:
+    """Whether an OBJ has ``vn`` lines, a PLY header vertex normals (nx)."""
+    if fmt == "obj":
+        return b"\nvn " in data or data.startswith(b"vn ")
+    header = data[: data.find(b"end_header")] if b"end_header" in data else data[:4096]
+    return b" nx" in header
 
 
 def _apply(m: np.ndarray, points) -> np.ndarray:
