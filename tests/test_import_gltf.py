@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 import trimesh
+from farm_fixtures import api_farm  # noqa: F401
 from gltf_builder import GltfBuilder, png_bytes, quad_builder
 
 from service.importers import FolderSource, Options, import_bytes, import_path
@@ -229,3 +230,42 @@ def test_import_equals_the_same_scene_written_as_clfarm_json(tmp_path):
 
     ours, theirs = render_in_process(result.scene), render_in_process(by_hand)
     assert np.array_equal(ours.rgba, theirs.rgba) and ours.rgba[..., 0].max() > 0  # bit-identical, and not black
+
+
+def test_rest_import_of_a_glb_stores_its_embedded_image_as_an_asset(api_farm, tmp_path):
+    import hashlib
+
+    import pygltflib
+
+    png = png_bytes(2, 2, (0, 255, 0))
+    b = quad_builder()
+    while len(b.blob) % 4:
+        b.blob.append(0)
+    b.d["bufferViews"].append({"buffer": 0, "byteOffset": len(b.blob), "byteLength": len(png)})
+    b.blob += png
+    d = b.doc([b.node(mesh=0)])
+    del d["buffers"][0]["uri"]  # the GLB's binary chunk
+    d["images"] = [{"bufferView": len(d["bufferViews"]) - 1, "mimeType": "image/png"}]
+    d["textures"] = [{"source": 0}]
+    d["materials"] = [{"name": "green", "pbrMetallicRoughness": {"baseColorTexture": {"index": 0}, "metallicFactor": 0}}]
+    d["meshes"][0]["primitives"][0]["material"] = 0
+    gltf = pygltflib.GLTF2.from_json(json.dumps(d))
+    gltf.set_binary_blob(bytes(b.blob))
+    glb = b"".join(gltf.save_to_bytes())
+    c = api_farm.client
+    sha = c.upload_asset(glb)
+    resp = c.http.post("/v1/jobs", json={"import": {"format": "gltf", "asset": sha, "name": "q.glb"}, "overrides": {"spp": 1}})
+    assert resp.status_code == 201, resp.text
+    scene = c.http.get(f"/v1/jobs/{resp.json()['id']}/scene").json()
+    kd = scene["materials"]["green"]["kd"]
+    assert kd["asset"] == hashlib.sha256(png).hexdigest() and kd["format"] == "png"
+    assert scene["name"] == "q.glb" and any("no lights" in w for w in resp.json()["warnings"])
+    # hostile: a file name leaving the folder, an accessor past its buffer -> 422 naming them
+    bad = c.http.post("/v1/jobs", json={"import": {"format": "gltf", "asset": sha, "files": {"../x.bin": sha}}})
+    assert bad.status_code == 422 and "import.files['../x.bin']" in bad.text
+    d["accessors"][0]["count"] = 10_000
+    gltf = pygltflib.GLTF2.from_json(json.dumps(d))
+    gltf.set_binary_blob(bytes(b.blob))
+    sha2 = c.upload_asset(b"".join(gltf.save_to_bytes()))
+    bad = c.http.post("/v1/jobs", json={"import": {"format": "gltf", "asset": sha2}})
+    assert bad.status_code == 422 and "meshes[0].primitives[0].attributes.POSITION" in bad.text
