@@ -152,3 +152,18 @@ def test_rest_import_converts_validates_and_stores_the_scene(api_farm, tmp_path)
     resp = c.http.post("/v1/jobs", json=bad)
     assert resp.status_code == 422
     assert "m/tri.obj" in resp.text and "line 3" in resp.text
+
+
+def test_envmap_becomes_a_constant_environment_of_its_solid_angle_mean(tmp_path):
+    import OpenImageIO as oiio
+
+    img = np.zeros((8, 16, 3), dtype=np.float32)
+    img[:4] = [2.0, 1.0, 0.5]  # the upper hemisphere bright, the lower black
+    out = oiio.ImageOutput.create(str(tmp_path / "sky.exr"))
+    out.open(str(tmp_path / "sky.exr"), oiio.ImageSpec(16, 8, 3, oiio.FLOAT))
+    out.write_image(img)
+    out.close()
+    r = _xml('<emitter type="envmap"><string name="filename" value="sky.exr"/><float name="scale" value="2"/></emitter>', tmp_path)
+    (env,) = r.scene["lights"]
+    np.testing.assert_allclose(env["radiance"], [2.0, 1.0, 0.5], rtol=1e-6)  # half the sphere at 2x: the mean times the scale
+    assert any("envmap" in w for w in r.warnings)

@@ -201,8 +201,13 @@ class _MitsubaImport:
             return {"type": "environment", "radiance": rgb(obj, "radiance", 1.0)}
         if t == "envmap":
             scale = obj.number("scale", 1.0)
-            self.ctx.warn(obj, f"the environment map dropped; rendered as a constant environment of radiance {scale:g}")
-            return {"type": "environment", "radiance": [scale] * 3}
+            uri = obj.get("filename", None, ("string",))
+            if uri is None:
+                raise ImportRefused(f"{obj.label()}: an envmap needs filename")
+            mean = self._envmap_mean(uri, obj.label())
+            radiance = [float(scale * c) for c in mean]
+            self.ctx.warn(obj, f"rendered as a constant environment of the map's mean radiance {[round(c, 4) for c in radiance]}")
+            return {"type": "environment", "radiance": radiance}
         if t == "directional":
             irradiance = rgb(obj, "irradiance", 1.0)
             d = obj.get("direction", None, ("vector",))
@@ -226,6 +231,40 @@ class _MitsubaImport:
         if t == "area":
             raise ImportRefused(f"{obj.label()}: an area emitter must be inside a <shape>")
         raise ImportRefused(f"{obj.label()}: the emitter plugin '{t}' is not supported (area, point, spot, directional, constant, envmap)")
+
+    def _envmap_mean(self, uri: str, where: str) -> list[float]:
+        """The solid-angle mean RGB of a latitude-longitude map (rows weighted by sin θ)."""
+        import tempfile
+
+        import OpenImageIO as oiio
+
+        data = self.source.read(uri, where)
+        suffix = posixpath.splitext(uri)[1].lower() or ".exr"
+        with tempfile.NamedTemporaryFile(suffix=suffix) as f:
+            f.write(data)
+            f.flush()
+            inp = oiio.ImageInput.open(f.name)
+            if inp is None:
+                raise ImportRefused(f"{where}: '{uri}' is not an image OpenImageIO reads ({oiio.geterror()})")
+            try:
+                spec = inp.spec()
+                if spec.width * spec.height > self.limits.max_texture_texels:
+                    raise ImportRefused(
+                        f"{where}: '{uri}' has more texels than the limit max_texture_texels={self.limits.max_texture_texels}"
+                    )
+                pixels = inp.read_image(0, 0, 0, min(spec.nchannels, 3), oiio.FLOAT)
+            finally:
+                inp.close()
+        if pixels is None:
+            raise ImportRefused(f"{where}: '{uri}' could not be decoded")
+        img = np.asarray(pixels, dtype=np.float64).reshape(spec.height, spec.width, -1)
+        if img.shape[2] == 1:
+            img = np.repeat(img, 3, axis=2)
+        weight = np.sin((np.arange(spec.height) + 0.5) / spec.height * math.pi)[:, None, None]
+        mean = (img[..., :3] * weight).sum(axis=(0, 1)) / (weight.sum() * spec.width)
+        if not np.all(np.isfinite(mean)):
+            raise ImportRefused(f"{where}: '{uri}' has non-finite texels")
+        return [max(float(c), 0.0) for c in mean]
 
     # -- sensor, film, sampler ---------------------------------------------------------------
     def _sensor(self, sensors: list[Obj]):

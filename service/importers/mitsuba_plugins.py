@@ -16,7 +16,7 @@ dielectric interface), ``plastic`` / ``roughplastic`` (Blinn-Phong: kd the
 diffuse reflectance·(1 − F0), ks = F0 of the ior, exponent 1e5 / 2/α² − 2),
 ``normalmap`` / ``bumpmap`` / ``mask`` (the nested BSDF; the map dropped),
 ``spot`` (a point light; the cone dropped), ``directional`` (a point light far
-away), ``envmap`` (a constant environment of radiance ``scale``), ``lanczos``
+away), ``envmap`` (a constant environment of the map's solid-angle mean times ``scale``), ``lanczos``
 (Mitchell). Anything else is refused, naming the element and the plugin.
 """
 
