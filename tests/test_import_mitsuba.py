@@ -167,3 +167,12 @@ def test_envmap_becomes_a_constant_environment_of_its_solid_angle_mean(tmp_path)
     (env,) = r.scene["lights"]
     np.testing.assert_allclose(env["radiance"], [2.0, 1.0, 0.5], rtol=1e-6)  # half the sphere at 2x: the mean times the scale
     assert any("envmap" in w for w in r.warnings)
+
+
+def test_focal_length_and_its_default(tmp_path):
+    film = '<film type="hdrfilm"><integer name="width" value="100"/><integer name="height" value="100"/></film>'
+    r = _xml(f'<sensor type="perspective"><string name="focal_length" value="18mm"/>{film}</sensor><emitter type="constant"/>', tmp_path)
+    # Mitsuba 3.9.1's own x_fov of these sensors (mi.traverse): 80.718 and 34.022 degrees (square film: x = y)
+    assert r.scene["camera"]["fov"] == pytest.approx(80.7182, abs=1e-3)
+    r = _xml(f'<sensor type="perspective">{film}</sensor><emitter type="constant"/>', tmp_path)
+    assert r.scene["camera"]["fov"] == pytest.approx(34.02206, abs=1e-3)

@@ -296,10 +296,11 @@ class _MitsubaImport:
         if t in ("perspective", "thinlens"):
             if t == "thinlens":
                 self.ctx.warn(sensor, "rendered as a pinhole camera; the aperture (depth of field) dropped")
-            if "focal_length" in sensor.props and "fov" not in sensor.props:
-                raise ImportRefused(f"{sensor.label()}: focal_length is not supported; give fov")
-            fov = sensor.number("fov", 39.3077)
-            axis = sensor.get("fov_axis", "x", ("string",))
+            if "fov" in sensor.props:
+                fov = sensor.number("fov", 0.0)
+                axis = sensor.get("fov_axis", "x", ("string",))
+            else:  # Mitsuba's focal_length (default 50mm) on a 36×24 mm film: a field of view along the diagonal
+                fov, axis = focal_length_fov(sensor), "diagonal"
             vfov = vertical_fov(fov, axis, width, height, sensor)
             camera = {
                 "eye": eye.tolist(),
@@ -347,6 +348,18 @@ class _MitsubaImport:
         if obj.get("component_format", "float32", ("string",)) == "float16":
             film["half"] = True
         return film
+
+
+def focal_length_fov(sensor: Obj) -> float:
+    """Mitsuba's diagonal fov of a ``focal_length`` such as ``"50mm"``: 2·atan(d / 2f), d = 43.27 mm (36×24 mm film)."""
+    text = str(sensor.get("focal_length", "50mm", ("string", "float")))
+    try:
+        f = float(text[:-2] if text.endswith("mm") else text)
+    except ValueError:
+        raise ImportRefused(f"{sensor.label()}: focal_length '{text}' is not a length like 50mm") from None
+    if not f > 0:
+        raise ImportRefused(f"{sensor.label()}: focal_length must be > 0")
+    return math.degrees(2.0 * math.atan(math.hypot(36.0, 24.0) / (2.0 * f)))
 
 
 def vertical_fov(fov: float, axis: str, width: int, height: int, sensor: Obj) -> float:
