@@ -137,6 +137,56 @@ GLASS = f"""<scene version="3.0.0">
 """
 
 # Per-corner normals given: without them Mitsuba smooths a mesh's vertex normals, clfarm shades it flat.
+TEXTURED = f"""<scene version="3.0.0">
+{SENSOR.format(fov=50, origin="0, 0, 4", target="0, 0, 0", rfilter="gaussian")}
+    <bsdf type="diffuse" id="picture">
+        <texture type="bitmap" name="reflectance"><string name="filename" value="textures/corners.png"/>
+            <string name="filter_type" value="nearest"/></texture>
+    </bsdf>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="0.9"/><translate x="-1.1" y="0.5"/></transform>
+        <ref id="picture"/>
+    </shape>
+    <shape type="obj"><string name="filename" value="meshes/uvquad.obj"/>
+        <transform name="to_world"><scale value="0.9"/><translate x="1.1" y="0.5"/></transform>
+        <ref id="picture"/>
+    </shape>
+    <shape type="rectangle">
+        <transform name="to_world"><scale x="2" y="0.5"/><translate y="-1"/></transform>
+        <bsdf type="diffuse"><texture type="checkerboard" name="reflectance">
+            <rgb name="color0" value="0.9, 0.1, 0.1"/><rgb name="color1" value="0.1, 0.1, 0.9"/>
+            <transform name="to_uv"><scale x="4" y="2"/></transform></texture></bsdf>
+    </shape>
+    <emitter type="constant"/>
+</scene>
+"""
+
+UVQUAD_OBJ = """v -1 -1 0
+v 1 -1 0
+v 1 1 0
+v -1 1 0
+vt 0 0
+vt 1 0
+vt 1 1
+vt 0 1
+vn 0 0 1
+f 1/1/1 2/2/1 3/3/1
+f 1/1/1 3/3/1 4/4/1
+"""
+
+
+def write_corners_png(path: Path) -> None:
+    """A 4×4 picture whose quadrants differ (red top left, green top right, blue bottom left, white bottom right)."""
+    import OpenImageIO as oiio
+
+    img = np.zeros((4, 4, 3), np.uint8)
+    img[:2, :2], img[:2, 2:], img[2:, :2], img[2:, 2:] = [230, 20, 20], [20, 230, 20], [20, 20, 230], [230, 230, 230]
+    out = oiio.ImageOutput.create(str(path))
+    out.open(str(path), oiio.ImageSpec(4, 4, 3, oiio.UINT8))
+    out.write_image(img)
+    out.close()
+
+
 TETRA_OBJ = """v 0 0 0
 v 1 0 0
 v 0 1.4 0
@@ -176,6 +226,10 @@ def write_scenes() -> None:
     (FOLDER / "meshes").mkdir(parents=True, exist_ok=True)
     (FOLDER / "meshes" / "tetra.obj").write_text(TETRA_OBJ)
     (FOLDER / "meshes" / "quad.ply").write_text(QUAD_PLY)
+    (FOLDER / "meshes" / "uvquad.obj").write_text(UVQUAD_OBJ)
+    (FOLDER / "textures").mkdir(exist_ok=True)
+    write_corners_png(FOLDER / "textures" / "corners.png")
+    (FOLDER / "textured.xml").write_text(TEXTURED)
     (FOLDER / "metals.xml").write_text(METALS)
     (FOLDER / "glass.xml").write_text(GLASS)
     (FOLDER / "cornell_box.xml").write_text(cornell_xml())

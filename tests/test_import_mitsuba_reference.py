@@ -4,7 +4,8 @@ tests/data/import/mitsuba/NAME.exr is Mitsuba 3.9.1's render (scalar_rgb, 1024 s
 NAME.xml beside it, made by ``python -m bench.mitsuba_import_references``: the plugins whose
 mapping is exact today (diffuse one- and two-sided, conductor presets / eta-k / the default
 mirror, dielectric, area / point / constant emitters, perspective with fov_axis x and smaller,
-rectangle / cube / sphere / obj / ply, box / tent / gaussian filters) and Mitsuba's own
+rectangle / cube / sphere / obj / ply, box / tent / gaussian filters, bitmap on a rectangle
+and an OBJ, checkerboard with to_uv) and Mitsuba's own
 ``cornell_box``. The references are stored, so nothing here needs Mitsuba. Ours must agree in
 every channel's mean (0.5 %) and block by block, as tests/test_cornell_reference.py asks.
 """
@@ -22,7 +23,7 @@ from worker.assets import AssetSource
 from worker.render import render_frame
 
 FOLDER = Path(__file__).parent / "data" / "import" / "mitsuba"
-SCENES = ["cornell_box", "metals", "glass"]
+SCENES = ["cornell_box", "metals", "glass", "textured"]
 SPP = 512
 
 

@@ -16,7 +16,8 @@ integrator. This module places the rest:
   ``component_format`` float16 → half; sampler ``sample_count`` (default 4)
   → spp and ``seed``; ``independent`` stays independent, others are Sobol'.
 * shapes ``obj``/``ply`` (the file copied beside the scene), ``rectangle``
-  (the same [−1, 1]² in z = 0 as clfarm's), ``cube`` (box [−1, 1]³),
+  (the same [−1, 1]² in z = 0 as clfarm's; a textured one becomes a two-triangle
+  mesh with Mitsuba's (u, v) for its bitmap), ``cube`` (box [−1, 1]³),
   ``sphere`` (center, radius), ``disk`` (a 64-triangle fan, warning), each
   with ``to_world`` as a matrix step and ``flip_normals``; the shape's BSDF
   (a shape without one gets Mitsuba's default: one-sided diffuse 0.5, black on an emitter) and an
@@ -172,6 +173,14 @@ class _MitsubaImport:
             # Mitsuba's default BSDF: one-sided diffuse 0.5, or black on an emitter (src/render/shape.cpp)
             grey = 0.0 if "emission" in out else 0.5
             out["material"] = {"type": "diffuse", "reflectance": [grey] * 3, "two_sided": False}
+        if _bitmap_textured(out["material"], materials):
+            if t == "rectangle":
+                # Mitsuba's rectangle has v = (y + 1)/2 with image row 0 at v = 0; clfarm's row 0 is at v = 1.
+                # As a mesh with Mitsuba's uvs (v turned) the picture lands where Mitsuba puts it.
+                out.update(type="mesh", vertices=[[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], indices=[[0, 1, 2], [0, 2, 3]])
+                out.update(normals=[[0, 0, 1]] * 4, uvs=[[0, 1], [1, 1], [1, 0], [0, 0]])
+            elif t in ("cube", "sphere", "disk"):
+                self.ctx.warn(obj, f"textured: clfarm's {t} parameterises (u, v) differently from Mitsuba's; the texture lies differently")
         for tag in ("medium", "sensor"):
             if obj.children_of(tag):
                 raise ImportRefused(f"{obj.children_of(tag)[0].label()}: a <{tag}> inside a shape is not supported")
@@ -378,6 +387,12 @@ def vertical_fov(fov: float, axis: str, width: int, height: int, sensor: Obj) ->
     if axis == "diagonal":
         return math.degrees(2.0 * math.atan(t * height / math.hypot(width, height)))
     raise ImportRefused(f"{sensor.label()}: fov_axis '{axis}' is not x, y, diagonal, smaller or larger")
+
+
+def _bitmap_textured(material, materials: dict) -> bool:
+    """Whether the material has an image texture (a checkerboard reads Mitsuba's (u, v) as clfarm does)."""
+    m = materials.get(material, {}) if isinstance(material, str) else material
+    return any(isinstance(m.get(k), dict) and m[k].get("type") == "image" for k in ("reflectance", "kd"))
 
 
 def _has_normals(data: bytes, fmt: str) -> bool:
