@@ -165,6 +165,11 @@ def test_unsupported_plugin_named_with_its_line(tmp_path):
     _refused(lambda: _xml(text, tmp_path), '<bsdf type="blendbsdf" id="mix"> (scene.xml line 3)', "'blendbsdf' is not supported")
 
 
+def test_deep_nesting_is_refused(tmp_path):
+    text = '<scene version="3.0.0">' + "<shape type='cube'>" * 5000 + "</shape>" * 5000 + "</scene>"
+    _refused(lambda: _xml(text, tmp_path), "nest deeper than 64")
+
+
 def test_undefined_parameter_and_bad_version(tmp_path):
     text = '<scene version="3.0.0">\n<shape type="sphere"><float name="radius" value="$r"/></shape></scene>'
     _refused(lambda: _xml(text, tmp_path), "$r is not defined", "line 2")

@@ -12,7 +12,7 @@ that every refusal names them: ``scene.xml line 12: <bsdf type="blendbsdf">``.
   files; a cycle, or a depth past `MAX_INCLUDE_DEPTH`, refused);
 * ``<default name=".." value=".."/>`` applied, overridden by ``-D name=value``,
   and every ``$name`` in an attribute value substituted (an undefined one refused);
-* at most `MAX_ELEMENTS` elements over all files.
+* at most `MAX_ELEMENTS` elements over all files, nested at most `MAX_NESTING` deep.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ from .sources import Source
 
 MAX_INCLUDE_DEPTH = 8
 MAX_ELEMENTS = 200_000
+MAX_NESTING = 64
 PARAMETER = re.compile(r"\$([A-Za-z_][A-Za-z0-9_]*)")
 
 
@@ -65,16 +66,18 @@ def _parse(data: bytes, file: str) -> XNode:
         raise ImportRefused(f"{file} line {e.position[0]}: not well-formed XML ({e})") from None
     count = 0
 
-    def convert(el) -> XNode:
+    def convert(el, depth: int) -> XNode:
         nonlocal count
         count += 1
         if count > MAX_ELEMENTS:
             raise ImportRefused(f"{file}: more than {MAX_ELEMENTS} XML elements")
         node = XNode(el.tag, dict(el.attrib), lines.get(el, 0), file)
-        node.children = [convert(c) for c in el]
+        if depth > MAX_NESTING:
+            raise ImportRefused(f"{node.label()}: elements nest deeper than {MAX_NESTING} levels")
+        node.children = [convert(c, depth + 1) for c in el]
         return node
 
-    return convert(root)
+    return convert(root, 0)
 
 
 def read_scene(data: bytes, file: str, source: Source, defines: dict[str, str], key: str | None = None) -> XNode:
