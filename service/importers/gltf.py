@@ -181,6 +181,10 @@ class _GltfImport:
 
     def run(self) -> ImportResult:
         _check_header(self.doc)
+        used = self.doc.get("extensionsUsed") or []
+        for i, name in enumerate(used if isinstance(used, list) else []):
+            if name not in SUPPORTED_EXTENSIONS:
+                self.warnings.append(f"extensionsUsed[{i}]: the optional extension '{name}' is not supported; ignored")
         nodes = walk_nodes(self.doc)
         plan = self._plan(nodes)  # every check before any decoding
         for layout in {lay.buffer for item in plan for lay in item[3].values() if lay is not None} - {None}:
