@@ -137,6 +137,32 @@ def _fail_on_errors(fn):
     return wrapper
 
 
+# -- importing (glTF, Mitsuba XML: service/importers/cli_commands.py) --------------------------
+_RESOLUTION = typer.Option(None, "--resolution", help="importing: the film's WxH (e.g. 640x480)")
+_CAMERA = typer.Option(None, "--camera", help="importing: the camera (glTF) or sensor id (Mitsuba) to render")
+_INTEGRATOR = typer.Option(None, "--integrator", help="importing: path or photon instead of the file's integrator")
+_DEFINES = typer.Option(None, "-D", help="importing Mitsuba XML: a parameter name=value (repeatable)")
+
+
+@app.command("import")
+@_fail_on_errors
+def import_file(
+    ctx: typer.Context,
+    file: Path = typer.Argument(..., help="a .gltf, .glb or Mitsuba 3 .xml scene"),
+    output: Path = typer.Option(..., "-o", "--output", help="the clfarm scene JSON to write (its files go beside it)"),
+    spp: int | None = typer.Option(None, "--spp", min=1, help="override the samples per pixel"),
+    resolution: str | None = _RESOLUTION,
+    camera: str | None = _CAMERA,
+    integrator: str | None = _INTEGRATOR,
+    defines: list[str] | None = _DEFINES,
+):
+    """Convert a glTF 2.0 or Mitsuba 3 scene into a clfarm scene JSON and the files it needs; prints the warnings."""
+    from .importers.cli_commands import import_to, options_of
+
+    written = import_to(file, output, options_of(spp, resolution, camera, integrator, defines), _settings(ctx).limits)
+    console.print(f"wrote {output} and {len(written) - 1} file(s) beside it")
+
+
 # -- submitting and watching ----------------------------------------------------------------
 def _submit(
     settings: Settings,
@@ -234,11 +260,23 @@ def submit(
     wait: bool = typer.Option(False, "--wait", help="watch until the job ends"),
     allow_outside: bool = typer.Option(False, "--allow-outside-files", help=_ALLOW_OUTSIDE_HELP),
     no_cache: bool = typer.Option(False, "--no-cache", help="render again even if you have a done job of this scene"),
+    resolution: str | None = _RESOLUTION,
+    camera: str | None = _CAMERA,
+    integrator: str | None = _INTEGRATOR,
+    defines: list[str] | None = _DEFINES,
 ):
-    """Upload the files the scene names (meshes, textures, volume grid) and submit it; prints the job id."""
+    """Upload the files the scene names (meshes, textures, volume grid) and submit it (a .gltf/.glb/.xml is
+    imported first); prints the job id."""
+    from .importers import format_of
+    from .importers.cli_commands import options_of, submit_importable
+
     settings = _settings(ctx)
     with _client(settings) as client:
-        res = _submit(settings, client, scene, priority, spp, client_token, allow_outside, no_cache)
+        if format_of(scene) is not None:
+            options = options_of(spp, resolution, camera, integrator, defines)
+            res = submit_importable(client, scene, options, settings.limits, priority, client_token)
+        else:
+            res = _submit(settings, client, scene, priority, spp, client_token, allow_outside, no_cache)
         out.print(res["id"])
         if wait:
             raise typer.Exit(_report_end(_watch(client, res["id"])))
@@ -553,13 +591,34 @@ def render(
     in_process: bool = typer.Option(False, "--in-process", help="render in this process, without a farm"),
     n_workers: int = typer.Option(1, "--workers", min=1, help="workers of the temporary farm"),
     allow_outside: bool = typer.Option(False, "--allow-outside-files", help=_ALLOW_OUTSIDE_HELP),
+    resolution: str | None = _RESOLUTION,
+    camera: str | None = _CAMERA,
+    integrator: str | None = _INTEGRATOR,
+    defines: list[str] | None = _DEFINES,
 ):
-    """Render a scene to an EXR: through the configured farm, or a temporary local one."""
+    """Render a scene to an EXR (a .gltf/.glb/.xml is imported first): through the configured farm, or a temporary local one."""
+    from .importers.cli_commands import importable, options_of
+
+    settings = _settings(ctx)
+    with importable(scene, options_of(spp, resolution, camera, integrator, defines), settings.limits) as imported:
+        _render(settings, imported, output, spp, preview, in_process, n_workers, frame, allow_outside)
+
+
+def _render(
+    settings: Settings,
+    scene: Path,
+    output: Path,
+    spp: int | None,
+    preview: Path | None,
+    in_process: bool,
+    n_workers: int,
+    frame: int | None,
+    allow_outside: bool,
+) -> None:
     from .client import apply_overrides, check_named_files, load_scene_file
     from .scene import validate_scene
     from .scene.frame_document import frame_document
 
-    settings = _settings(ctx)
     data = apply_overrides(load_scene_file(scene), spp)
     data = frame_document(data, frame, settings.limits)  # frame K as a still scene; every path below renders stills
     # A bad scene, or a file it names that is missing or outside its folder, fails here, before any farm starts.

@@ -119,6 +119,9 @@ class Job(BaseModel):
     failed_at: float | None = Field(default=None, description="when it failed, seconds since the epoch")
     cancelled_at: float | None = Field(default=None, description="when it was cancelled, seconds since the epoch")
     error: str | None = Field(default=None, description="why the job failed")
+    warnings: list[str] = Field(
+        default_factory=list, description="an imported scene's (glTF, Mitsuba XML) features that were approximated or dropped"
+    )
     log: list[str] = Field(default_factory=list, description="worker log lines sent with tile failures")
     blocklist: list[str] = Field(default_factory=list, description="workers barred from this job after repeated failures")
     render_seconds: float | None = Field(default=None, description="wall time from the first claim to the final image")
@@ -151,6 +154,9 @@ class SubmitResult(BaseModel):
             "true when the render cache answered: this user has a done job of the same scene, assets and renderer version,"
             " and `id` is that job (its image is ready); submit with no_cache=true to render again"
         ),
+    )
+    warnings: list[str] = Field(
+        default_factory=list, description="an imported scene's (glTF, Mitsuba XML) features that were approximated or dropped"
     )
 
 

@@ -9,6 +9,7 @@ field is its default.
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
 from ..jobs import Job, JobState, PhotonTaskInfo, TileCounts, TileInfo, TileState, WorkerInfo
@@ -76,6 +77,7 @@ def job_from(h: dict, log: list[str], blocklist: list[str], tiles_hash: dict | N
         log=log,
         blocklist=blocklist,
         render_seconds=float(rs) if rs else None,
+        warnings=json.loads(h.get("warnings") or "[]"),
         tiles=tiles,
         photon_tasks=photon_tasks,
     )
