@@ -141,7 +141,7 @@ def _keys(*values, frames=None):
         ),
         ({"target": "lights[3].intensity", "keys": _keys([1, 1, 1])}, "animation.tracks[5].target: lights[3] does not exist"),
         ({"target": "materials.blue.reflectance", "keys": _keys(0.5)}, "animation.tracks[5].target: materials.blue does not exist"),
-        ({"target": "camera.focus", "keys": _keys(1.0)}, "tracks[5].target: camera.focus does not exist (the camera has no field"),
+        ({"target": "camera.focus", "keys": _keys(1.0)}, "tracks[5].target: camera.focus does not exist (a perspective has no field"),
         ({"target": "shapes[0].color", "keys": _keys(1.0)}, "shapes[0].color does not exist (a sphere has no field 'color')"),
         ({"target": "shapes[0].material.ior", "keys": _keys(1.2)}, "is the named material 'red': animate materials.red.FIELD"),
         ({"target": "shapes[1].type", "keys": _keys(1.0)}, "animation.tracks[5].target: shapes[1].type is not animatable"),
