@@ -415,6 +415,17 @@ def _worker_task(w: dict) -> str:
     return ""
 
 
+def _start_farm(farm, what: str) -> None:
+    """Start a local farm, or say why it did not start and exit 3 (Ctrl-C still stops at once)."""
+    try:
+        farm.start()
+    except KeyboardInterrupt:
+        raise
+    except Exception as e:
+        console.print(f"[red]{what} did not start:[/] {e}", highlight=False)
+        raise typer.Exit(EXIT_UNREACHABLE) from None
+
+
 # -- farm processes -------------------------------------------------------------------------
 @app.command()
 def serve(
@@ -497,13 +508,7 @@ def up(
     code = 0
     try:
         with _signals_stop():
-            try:
-                farm.start()
-            except KeyboardInterrupt:
-                raise
-            except Exception as e:
-                console.print(f"[red]the farm did not start:[/] {e}", highlight=False)
-                raise typer.Exit(EXIT_UNREACHABLE) from None
+            _start_farm(farm, "the farm")
             if farm.redis is not None and farm.redis.took_over:
                 console.print(f"[yellow]{farm.redis.took_over}[/]", highlight=False)
             console.print(
@@ -636,13 +641,7 @@ def _render(
         console.print("starting a temporary local farm (set CLFARM_URL to use a running one)")
         try:
             with _signals_stop():
-                try:
-                    farm.start()
-                except KeyboardInterrupt:
-                    raise
-                except Exception as e:
-                    console.print(f"[red]the temporary farm did not start:[/] {e}", highlight=False)
-                    raise typer.Exit(EXIT_UNREACHABLE) from None
+                _start_farm(farm, "the temporary farm")
                 farm.start_supervisor()
                 code = _render_on_farm(settings, farm.url, scene, data, output, preview, allow_outside)
         finally:
