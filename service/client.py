@@ -25,6 +25,7 @@ from httpx_sse import connect_sse
 from .jobs import TERMINAL_STATES
 from .scene import validate_scene
 from .scene.limits import Limits
+from .scene.shapes import Mesh
 
 _TERMINAL = frozenset(state.value for state in TERMINAL_STATES)
 
@@ -263,7 +264,9 @@ def prepare_scene(data: dict, base_dir: Path, client: FarmClient, limits: Limits
         shape = data["shapes"][i]
         shape.pop("file", None)
         shape["asset"] = client.upload_asset(blob)
-        shape["format"] = scene.shapes[i].format
+        mesh = scene.shapes[i]
+        assert isinstance(mesh, Mesh), "file_refs names meshes only"
+        shape["format"] = mesh.format
     formats = {w: getattr(t, "format", None) for w, _, t in scene.textures()}  # image textures have one
     for where, keys, name in scene.texture_file_refs():
         blob = _read_named_file(base_dir, name, f"{where}.file", allow_outside)
@@ -273,10 +276,10 @@ def prepare_scene(data: dict, base_dir: Path, client: FarmClient, limits: Limits
         texture.pop("file", None)
         texture["asset"] = client.upload_asset(blob)
         texture["format"] = formats[where]
-    name = scene.volume_file_ref()
-    if name is not None:
-        blob = _read_named_file(base_dir, name, "volume.file", allow_outside)
+    volume = scene.volume
+    if volume is not None and volume.file is not None:
+        blob = _read_named_file(base_dir, volume.file, "volume.file", allow_outside)
         data["volume"].pop("file", None)
         data["volume"]["asset"] = client.upload_asset(blob)
-        data["volume"]["format"] = scene.volume.format
+        data["volume"]["format"] = volume.format
     return data

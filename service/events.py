@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import AsyncIterator, Awaitable, Callable
+from typing import cast
 
 import redis.asyncio as aioredis
 
@@ -36,16 +37,21 @@ class AsyncEvents:
         self.r = client
         self.prefix = prefix
 
+    # The client decodes responses (decode_responses=True), which redis-py's types cannot
+    # express: they say bytes | str, and the casts below say str.
     async def job_state(self, job_id: str) -> str | None:
-        return await self.r.hget(key(self.prefix, "job", job_id), "state")
+        return cast("str | None", await self.r.hget(key(self.prefix, "job", job_id), "state"))
 
     async def read(self, job_id: str, after: str, block: float) -> list[tuple[str, str, dict]]:
         ms = int(max(0.001, min(block, MAX_BLOCK_SECONDS)) * 1000)
-        res = await self.r.xread({key(self.prefix, "job", job_id, "events"): after}, count=500, block=ms)
+        res = cast(
+            "list[tuple[str, list[tuple[str, dict[str, str]]]]]",
+            await self.r.xread({key(self.prefix, "job", job_id, "events"): after}, count=500, block=ms),
+        )
         return [(eid, f.get("type", ""), json.loads(f.get("data") or "{}")) for _, entries in res for eid, f in entries]
 
     async def last_id(self, job_id: str) -> str:
-        last = await self.r.xrevrange(key(self.prefix, "job", job_id, "events"), count=1)
+        last = cast("list[tuple[str, dict[str, str]]]", await self.r.xrevrange(key(self.prefix, "job", job_id, "events"), count=1))
         return last[0][0] if last else "0-0"
 
 

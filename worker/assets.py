@@ -53,3 +53,12 @@ class AssetSource:
         if hashlib.sha256(data).hexdigest() != sha256:
             raise AssetError(f"asset {sha256}: fetched bytes do not match their hash")
         return data
+
+    def source_bytes(self, file: str | None, asset: str | None) -> bytes:
+        """The bytes of a scene item's source: its ``file`` when it names one, else its ``asset``
+        (the scene contract requires exactly one of the two)."""
+        if file:
+            return self.file_bytes(file)
+        if asset is None:
+            raise AssetError("names neither a file nor an asset")
+        return self.asset_bytes(asset)

@@ -15,6 +15,7 @@ tile allocates device memory.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -26,6 +27,9 @@ from service.scene.film import Film, Filter, GaussianFilter, MitchellFilter, fil
 from service.scene.tiles import Tile
 
 from .device import Device
+
+if TYPE_CHECKING:
+    import pyopencl as cl
 
 TABLE_MAX_MARGIN = SPLAT["SPLAT_TABLE_MAX_MARGIN"]
 TABLE_CHANNELS = SPLAT["SPLAT_CHANNELS"]
@@ -80,7 +84,7 @@ class TileFilm:
         program = device.program(kernels.source("film/splat.cl", margin_define), ("-cl-mad-enable",))
         self.kernel = cl.Kernel(program, "splat_gather")
         self.weights_kernel = cl.Kernel(program, "filter_weights")
-        self._weights = None
+        self._weights: cl.Buffer | None = None
         self.use_table = self.margin <= TABLE_MAX_MARGIN
         if self.use_table:
             span = 2 * self.margin + 1
@@ -102,7 +106,7 @@ class TileFilm:
         cl.enqueue_fill_buffer(q, self.aov0, zero, 0, 16 * tile.pixels)
         cl.enqueue_fill_buffer(q, self.aov1, zero, 0, 16 * tile.pixels)
 
-    def _weights_buffer(self, samples: SampleBuffers):
+    def _weights_buffer(self, samples: SampleBuffers) -> cl.Buffer:
         import pyopencl as cl
 
         if self._weights is None:

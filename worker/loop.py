@@ -48,6 +48,7 @@ import time
 import traceback
 from collections import deque
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import redis
 
@@ -58,6 +59,9 @@ from service.settings import Settings, get_settings
 from .api_client import ApiClient, ApiRefused, GaveUp
 from .assets import AssetSource
 from .scene_cache import SceneCache
+
+if TYPE_CHECKING:
+    from .device import Device
 
 log = logging.getLogger("clfarm.worker")
 
@@ -116,7 +120,7 @@ class Worker:
         self.waiting: _InFlight | None = None  # rendered, waiting for the previous upload to finish
         self.uploading: _InFlight | None = None  # rendered, being uploaded
         self._upload_thread: threading.Thread | None = None
-        self.device = None
+        self.device: Device | None = None
         self.interval = min(1.0, s.lease_seconds / 4)
         self.ring = _Ring()
         logging.getLogger("clfarm").addHandler(self.ring)

@@ -29,6 +29,8 @@ from .device import Device, default_device
 
 if TYPE_CHECKING:
     import numpy as np
+
+    from .integrators.photon import PhotonTracer
 from .film import SampleBuffers, TileFilm
 from .geometry import GeometryBuffers
 from .integrators import make_integrator
@@ -77,7 +79,7 @@ class SceneRenderer:
             assets,
             bounds=self.geometry.bounds,
         )
-        self.photon_tracer = None
+        self.photon_tracer: PhotonTracer | None = None
         self.photon_source = photon_source
         self._photon_passes_loaded: set[int] = set()
         if scene.integrator.type == "photon":
@@ -92,22 +94,33 @@ class SceneRenderer:
         self.prepare_seconds = time.perf_counter() - t0
 
     # -- photon mapping ------------------------------------------------------------------
+    def _tracer(self) -> PhotonTracer:
+        if self.photon_tracer is None:
+            raise RuntimeError(f"photon passes of a scene rendered by the {self.scene.integrator.type!r} integrator")
+        return self.photon_tracer
+
     def trace_photons(self, pass_index: int, chunk: int) -> np.ndarray:
         """The photons that photon task `chunk` of pass `pass_index` stores."""
-        photon0, count = self.scene.integrator.chunks()[chunk]
-        return self.photon_tracer.trace(pass_index, photon0, count)
+        tracer = self._tracer()
+        photon0, count = tracer.integ.chunks()[chunk]
+        return tracer.trace(pass_index, photon0, count)
 
     def trace_pass(self, pass_index: int) -> np.ndarray:
         import numpy as np
 
-        n_chunks = len(self.scene.integrator.chunks())
+        n_chunks = len(self._tracer().integ.chunks())
         return np.concatenate([self.trace_photons(pass_index, c) for c in range(n_chunks)])
 
     def _use_photon_pass(self, pass_index: int) -> None:
+        from .integrators.photon import PhotonGatherer
+
+        gatherer = self.integrator
+        if not isinstance(gatherer, PhotonGatherer) or self.photon_source is None:
+            raise RuntimeError("photon passes need the photon gatherer and a photon source")
         if pass_index not in self._photon_passes_loaded:
-            self.integrator.load_pass(pass_index, self.photon_source(pass_index))
+            gatherer.load_pass(pass_index, self.photon_source(pass_index))
             self._photon_passes_loaded.add(pass_index)
-        self.integrator.use_pass(pass_index)
+        gatherer.use_pass(pass_index)
 
     def render_tile(
         self,
@@ -119,7 +132,7 @@ class SceneRenderer:
             raise ValueError(f"tile {tile.index} is larger than the film's tile_size {self.max_tile}")
         t0 = time.perf_counter()
         spp = self.scene.integrator.spp
-        passes = self.scene.integrator.passes if self.photon_tracer is not None else 1
+        passes = self.photon_tracer.integ.passes if self.photon_tracer is not None else 1
         total = spp * passes
         region = splat_region(tile, self.scene.film)
         self.film.begin(tile, region)

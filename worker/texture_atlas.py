@@ -60,7 +60,8 @@ class TextureAtlas:
             if self._source(texture) not in self._images:
                 from service.scene.texturefile import load_texture
 
-                data = assets.file_bytes(texture.file) if texture.file else assets.asset_bytes(texture.asset)
+                data = (assets or AssetSource()).source_bytes(texture.file, texture.asset)
+                assert texture.format is not None, "ImageTexture's validator fills in the format"
                 image = load_texture(data, texture.format, texture.colorspace)
                 total = self._base_texels + image.shape[0] * image.shape[1]
                 if total > max_texels:

@@ -181,5 +181,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(dashboard.router)
     _install_docs(app)
     dashboard.mount_static(app)
-    app.openapi = _openapi(app)
+    # FastAPI's documented way to customise the schema ("Extending OpenAPI"); its types declare a method.
+    app.openapi = _openapi(app)  # type: ignore[method-assign]
     return app

@@ -8,6 +8,8 @@ registered scripts, and the Redis clock.
 
 from __future__ import annotations
 
+from typing import Any
+
 import redis
 import redis.asyncio as aioredis
 from redis.asyncio.retry import Retry as AsyncRetry
@@ -27,7 +29,7 @@ def connect(url: str, *, asyncio: bool = False):
     """A Redis client for ``redis://``, ``rediss://`` or ``unix://`` URLs."""
     # Two quick retries ride out a dropped connection; callers back off longer themselves.
     retry = (AsyncRetry if asyncio else Retry)(ExponentialBackoff(cap=0.2, base=0.02), 2)
-    kwargs = dict(
+    kwargs: dict[str, Any] = dict(
         retry=retry,
         decode_responses=True,
         socket_timeout=SOCKET_TIMEOUT,

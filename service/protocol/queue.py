@@ -58,7 +58,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Iterable
-from typing import Any
+from typing import Any, cast
 
 import redis
 
@@ -268,7 +268,8 @@ class Queue(Accounting, WorkerRegistration, QueueStats):
     # -- API side: results and assembly -----------------------------------------------------
     def tile_fence(self, job_id: str, tile: int, kind: str = "tile") -> tuple[str | None, str | None, str | None]:
         """(task state, current fence, claimant worker) — a cheap check before storing an upload."""
-        s, f, w = self.r.hmget(self._k("job", job_id, f"{kind}s"), [f"s:{tile}", f"f:{tile}", f"w:{tile}"])
+        # decode_responses=True: str values (redis-py's types say bytes | str)
+        s, f, w = cast("list[str | None]", self.r.hmget(self._k("job", job_id, f"{kind}s"), [f"s:{tile}", f"f:{tile}", f"w:{tile}"]))
         return s, f or None, w or None
 
     def complete(self, job_id: str, tile: int, fence: str, worker: str, seconds: float, kind: str = "tile") -> tuple[str, int, int]:
@@ -290,7 +291,7 @@ class Queue(Accounting, WorkerRegistration, QueueStats):
         """The states of tasks ``indices`` of ``kind`` (None: no such task)."""
         if not indices:
             return []
-        return self.r.hmget(self._k("job", job_id, f"{kind}s"), [f"s:{n}" for n in indices])
+        return cast("list[str | None]", self.r.hmget(self._k("job", job_id, f"{kind}s"), [f"s:{n}" for n in indices]))
 
     def done_tiles(self, job_id: str, total: int) -> list[int]:
         states = self.r.hmget(self._k("job", job_id, "tiles"), [f"s:{n}" for n in range(total)]) if total else []

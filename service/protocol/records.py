@@ -23,6 +23,7 @@ def task_fields(hash_: dict, n: int) -> dict:
     """The fields of task ``n`` of a task hash, as `TileInfo` keywords."""
     g = lambda f: hash_.get(f"{f}:{n}")  # noqa: E731
     prog = g("p")
+    sec = g("sec")
     frac = None
     if prog:
         done, _, tot = prog.partition("/")
@@ -33,7 +34,7 @@ def task_fields(hash_: dict, n: int) -> dict:
         attempts=int(g("a") or 0),
         worker=g("w"),
         error=g("e"),
-        seconds=float(g("sec")) if g("sec") else None,
+        seconds=float(sec) if sec else None,
         started_at=ms_to_s(g("ts")),
         finished_at=ms_to_s(g("te")),
         progress=frac,

@@ -18,7 +18,7 @@ queue's own absence (`clock` says how many outages it saw).
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 from ..jobs import WorkerInfo
 from .connection import QueueClient
@@ -46,7 +46,8 @@ class WorkerRegistration(QueueClient):
 
     def workers(self) -> list[WorkerInfo]:
         now = self.now()
-        rows = self.r.zrange(self._k("workers"), 0, -1, withscores=True)
+        # decode_responses=True: members are str (redis-py's types say bytes | str)
+        rows = cast("list[tuple[str, float]]", self.r.zrange(self._k("workers"), 0, -1, withscores=True))
         p = self.r.pipeline(transaction=False)
         for wid, _ in rows:
             p.hgetall(self._k("worker", wid))

@@ -12,6 +12,7 @@ import re
 from typing import Any
 
 from pydantic import ValidationError
+from pydantic_core import ErrorDetails
 
 # A validator message may begin with the sub-field it is about: "indices[0][2]: ...".
 _SUBFIELD = re.compile(r"^((?:[A-Za-z_][A-Za-z0-9_]*|\[\d+\])(?:\[\d+\])*(?:\.[A-Za-z_][A-Za-z0-9_]*(?:\[\d+\])*)*): (.+)$", re.S)
@@ -46,7 +47,7 @@ def field_path(loc: tuple, data: Any, keep_last: bool = True) -> str:
     return "".join(parts)
 
 
-def _message(err: dict) -> str:
+def _message(err: ErrorDetails) -> str:
     t = err["type"]
     ctx = err.get("ctx") or {}
     if t == "greater_than":
@@ -95,5 +96,4 @@ def format_validation_error(e: ValidationError, data: Any) -> list[str]:
             msg = sub.group(2)
         out.append(f"{path}: {msg}" if path else msg)
     # Keep the order, drop repeats (a union can report the same thing twice).
-    seen: set[str] = set()
-    return [m for m in out if not (m in seen or seen.add(m))]
+    return list(dict.fromkeys(out))

@@ -39,7 +39,7 @@ def _triangulate(faces) -> np.ndarray:
             raise MeshFileError("the mesh file has faces with fewer than 3 vertices")
         arr = arr.astype(np.int64)
         return np.concatenate([arr[:, [0, i, i + 1]] for i in range(1, k - 1)]) if k > 3 else arr
-    tris = []
+    tris: list[tuple[int, int, int]] = []
     for poly in faces:
         poly = [int(i) for i in poly]
         if len(poly) < 3:

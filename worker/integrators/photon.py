@@ -12,6 +12,7 @@ import numpy as np
 
 import kernels
 from service.scene import Scene
+from service.scene.integrator import PhotonIntegrator
 from service.scene.tiles import Tile
 
 from ..device import Device
@@ -36,12 +37,21 @@ def default_radius(bounds: np.ndarray) -> float:
     return max(0.01 * float(np.linalg.norm(hi - lo)), 1e-4)
 
 
+def photon_settings(scene: Scene) -> PhotonIntegrator:
+    """The scene's integrator block, which photon tracing and the gather both need."""
+    integ = scene.integrator
+    if not isinstance(integ, PhotonIntegrator):
+        raise ValueError(f"integrator: photon mapping needs the photon integrator, not {integ.type!r}")
+    return integ
+
+
 class PhotonTracer:
     def __init__(self, device: Device, scene: Scene, geometry_args: list, scene_args: list, bounds: np.ndarray):
         import pyopencl as cl
 
         self.device = device
         self.scene = scene
+        self.integ = photon_settings(scene)
         program = device.program(kernels.source("integrators/photon_trace.cl"), BUILD_OPTIONS)
         self.kernel = cl.Kernel(program, "photon_trace")
         self.fixed_args = [*geometry_args, *scene_args, scene_sphere(bounds)]
@@ -66,10 +76,10 @@ class PhotonTracer:
         takes direct light from the photon map instead of next-event estimation.
         """
         if store_direct is None:
-            store_direct = self.scene.integrator.direct_lighting == "photons"
+            store_direct = self.integ.direct_lighting == "photons"
         import pyopencl as cl
 
-        integ = self.scene.integrator
+        integ = self.integ
         depth = integ.max_depth
         self._ensure(count, depth)
         self.kernel(
@@ -114,6 +124,7 @@ class PhotonGatherer:
 
         self.device = device
         self.scene = scene
+        self.integ = photon_settings(scene)
         program = device.program(kernels.source("integrators/photon_gather.cl"), BUILD_OPTIONS)
         self.kernel = cl.Kernel(program, "photon_gather")
         film = scene.film
@@ -122,7 +133,7 @@ class PhotonGatherer:
             *scene_args,
             *camera_args(camera, film),
         ]
-        integ = scene.integrator
+        integ = self.integ
         self.r1 = integ.radius if integ.radius is not None else default_radius(bounds)
         self.k = min(integ.nearest, MAX_NEAREST)
         self.grids: dict[int, tuple[PhotonGrid, list]] = {}
@@ -131,7 +142,7 @@ class PhotonGatherer:
         self.pass_index = 0
 
     def radius(self, pass_index: int) -> float:
-        return radius_for_pass(self.r1, pass_index, self.scene.integrator.alpha)
+        return radius_for_pass(self.r1, pass_index, self.integ.alpha)
 
     def load_pass(self, pass_index: int, photons: np.ndarray) -> None:
         """Build and upload the grid of one pass's photons (once per pass and renderer)."""
@@ -155,7 +166,7 @@ class PhotonGatherer:
     def launch(self, tile: Tile, sample0: int, n_samples: int, out: SampleBuffers) -> None:
         if self.grid is None:
             raise RuntimeError("photon gather before any photon pass was loaded")
-        integ = self.scene.integrator
+        integ = self.integ
         i32 = np.int32
         n = tile.pixels * n_samples
         # Each pass draws its own camera samples: pass p takes sample indices [p spp, (p + 1) spp).

@@ -20,6 +20,7 @@ import numpy as np
 
 import kernels
 from service.scene import Scene
+from service.scene.integrator import VolumeIntegrator
 from service.scene.tiles import Tile
 from service.scene.volume import TRANSFER_TABLE_SIZE, Volume
 from service.scene.volumefile import load_grid
@@ -36,7 +37,7 @@ BUILD_OPTIONS = ("-cl-mad-enable",)
 def load_volume_grid(volume: Volume, assets: AssetSource | None, max_voxels: int | None = None) -> np.ndarray:
     """The density grid the volume names, float32 [z, y, x] (before density_scale)."""
     assets = assets or AssetSource()
-    data = assets.file_bytes(volume.file) if volume.file else assets.asset_bytes(volume.asset)
+    data = assets.source_bytes(volume.file, volume.asset)
     if max_voxels is None:
         max_voxels = get_settings().limits.max_volume_voxels
     return load_grid(data, volume, max_voxels)
@@ -120,9 +121,11 @@ class VolumeCompositor:
 
         self.device = device
         self.scene = scene
-        vol = scene.volume
+        vol, integ = scene.volume, scene.integrator
         if vol is None:
             raise ValueError("volume: the volume integrator needs a volume block")
+        if not isinstance(integ, VolumeIntegrator):
+            raise ValueError(f"integrator: the volume compositor needs the volume integrator, not {integ.type!r}")
         self.grid = np.ascontiguousarray(grid if grid is not None else load_volume_grid(vol, assets), np.float32)
         nz, ny, nx = self.grid.shape
         if self.grid.size >= 2**31:
@@ -151,8 +154,8 @@ class VolumeCompositor:
             *camera_args(camera, film),
         ]
         self.settings_args = [
-            np.uint32(scene.integrator.seed),
-            i32(1 if scene.integrator.jitter else 0),
+            np.uint32(integ.seed),
+            i32(1 if integ.jitter else 0),
             self.grid_buf,
             np.array([nx, ny, nz, 0], np.int32),
             self.w2v[0].copy(),
