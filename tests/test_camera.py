@@ -1,7 +1,8 @@
-"""The camera: the notes' view and projection matrices, and the device's primary rays.
+"""The camera: the view and OpenGL projection matrices, and the device's primary rays.
 
 The view matrix is checked against its definition (eye ↦ origin, gaze ↦ −z,
-up ↦ +y) and the projection against the notes' NDC mapping; the kernel's
+up ↦ +y) and the projection against the OpenGL NDC mapping (the frustum's
+corners at the near plane ↦ (±1, ±1, −1), the far plane ↦ z = 1, w_c = −z_e); the kernel's
 rays for the film corners and centre must equal the rays Mitsuba 3 generates
 for the same camera (../shared/reference/cornell-box.json, independent).
 """
@@ -50,7 +51,7 @@ def test_view_matrix_maps_the_frame():
     np.testing.assert_allclose(v[:3, :3] @ v[:3, :3].T, np.eye(3), atol=1e-12)
 
 
-def test_projection_matrix_is_the_notes_ndc_map():
+def test_projection_matrix_is_the_opengl_ndc_map():
     cam = Camera(eye=(0.0, 0.0, 0.0), target=(0.0, 0.0, -1.0), fov=60.0, near=0.5, far=20.0)
     aspect = 1.5
     p = cam.projection_matrix(aspect)

@@ -1,6 +1,6 @@
 """The sampler of kernels/sampling/sobol_owen.cl.
 
-Star discrepancy (the notes' D_N over anchored boxes [0, v1) x [0, v2)) of
+Star discrepancy (D*_N over anchored boxes [0, v1) x [0, v2), pbrt-v4 §8.2.1) of
 the first 2-D sample of a pixel, measured by brute force at N = 1024: the
 Owen-scrambled Sobol' points must beat independent random points, by a wide
 margin. Also: the sampler is a pure function of (seed, pixel, index, dim),

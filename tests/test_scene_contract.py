@@ -102,7 +102,7 @@ def test_invalid_json_is_a_clear_error():
         validate_scene("{not json")
 
 
-def test_rotations_are_the_notes_matrices():
+def test_rotations_are_right_handed_counterclockwise():
     t = math.radians(30)
     c, s = math.cos(t), math.sin(t)
     np.testing.assert_allclose(rotation("x", 30)[:3, :3], [[1, 0, 0], [0, c, -s], [0, s, c]])

@@ -4,7 +4,7 @@
   Δs_ref has extinction κ = −ln(1 − a)/Δs_ref; a ray crossing it over length L
   gets opacity 1 − e^{−κL} and radiance rgb(1 − e^{−κL}) + e^{−κL} L_env, for
   every step size (the opacity correction), with or without jitter.
-* Front to back (device) equals the notes' back-to-front compositing of the
+* Front to back (device) equals back-to-front "over" compositing (Porter & Duff 1984) of the
   same samples (tests/volume_reference.py, numpy/scipy) on random volumes,
   including a transformed volume and gradient Blinn-Phong shading.
 * Early ray termination at opacity θ changes a sample by at most (1 − θ)

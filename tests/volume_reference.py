@@ -4,8 +4,8 @@ Written from the contract's definitions (service/scene/volume.py), not from
 the kernel: float64 throughout, rays from the pinhole mapping of the camera
 contract, the box test in object space, trilinear sampling by
 ``scipy.ndimage.map_coordinates`` (order 1, mode ``nearest`` = clamp to edge),
-the transfer function by ``np.interp`` on the control points, and the notes'
-*back-to-front* compositing ``C ← (1 − α_i) C + C_i`` from the background
+the transfer function by ``np.interp`` on the control points, and Porter & Duff's
+(1984) *back-to-front* "over" compositing ``C ← (1 − α_i) C + C_i`` from the background
 forward, where the device composites front to back.
 """
 
@@ -186,7 +186,7 @@ class Marcher:
                 if A >= termination:
                     return C, A
             return C + (1 - A) * bg, A
-        # the notes' back-to-front scheme: C_dst <- (1 - alpha_src) C_dst + C_src, from the back
+        # back-to-front "over" (Porter & Duff 1984): C_dst <- (1 - alpha_src) C_dst + C_src, from the back
         C, T = bg.copy(), 1.0
         for i in range(n_seg - 1, -1, -1):
             C = (1.0 - alpha[i]) * C + alpha[i] * col[i]

@@ -1,6 +1,6 @@
 // Ray–sphere intersection for a packet of GEOM_PACKET_W spheres.
 //
-// The notes' quadratic |o + t d - c|^2 = r^2, i.e. a t^2 + 2 b t + c0 = 0 with
+// The quadratic |o + t d - c|^2 = r^2 (pbrt-v4 §6.2.2), i.e. a t^2 + 2 b t + c0 = 0 with
 // f = o - c, a = d.d, b = f.d, c0 = f.f - r^2, solved the numerically robust
 // way (Ray Tracing Gems ch. 7, as pbrt-v4):
 //   discriminant  b^2 - a c0 = a (r^2 - |f - (b/a) d|^2)   (no cancellation of b^2 against a c0)

@@ -4,7 +4,8 @@
 // non-specular surface, adding emission it sees. There:
 //   direct light   one next-event estimation sample (light sampling only), unless
 //                  use_nee is 0: then the photon map holds direct light too,
-//   indirect light the photon radiance estimate of the notes,
+//   indirect light the photon radiance estimate (Jensen 2001, Realistic Image
+//                  Synthesis Using Photon Mapping, §7.1),
 //                  L = sum_p f_r(x, w_p, w_o) dPhi_p / (pi r^2),
 //                  over the n nearest photons within the maximum radius r_max
 //                  (r = distance of the n-th nearest, which is then left out of the

@@ -2,7 +2,9 @@
 //
 // One work-item per (pixel, sample) of a tile pass, with the path tracer's
 // outputs (radiance + coverage, film position, AOVs), so the film is shared.
-// The notes' discretised volume rendering equation, front to back:
+// The discretised emission-absorption volume rendering equation (Max 1995, "Optical
+// models for direct volume rendering"; Engel et al., Real-Time Volume Graphics, ch. 1),
+// composited front to back:
 //   the camera ray is cut into segments of length step (the last one shorter)
 //   from where it enters the grid's box to where it leaves it or meets an
 //   opaque surface; segment k (length len_k) is sampled once, at the fraction

@@ -1,16 +1,17 @@
 // Warping [0,1)^2 onto disks, hemispheres, spheres, cones and triangles.
 //
 // Each warp comes with its density, so that integrators and the chi-square
-// tests use one definition. The derivations are the notes' section 八
-// (marginal and conditional densities, inversion). Lane-generic (core/lanes.cl):
-// the chi-square tests run the scalar instance, tests/test_lanes.py checks that
-// the packet instance gives the same numbers.
+// tests use one definition. The derivations invert the marginal and conditional
+// distribution functions (pbrt-v4 §A.5, "Sampling Multidimensional Functions").
+// Lane-generic (core/lanes.cl): the chi-square tests (tests/test_sampling_chi2.py)
+// run the scalar instance, tests/test_path_packets.py and tests/test_lanes_microfacet.py
+// check that the packet instance gives the same numbers.
 #ifndef SAMPLING_WARP_CL
 #define SAMPLING_WARP_CL
 
 #include "core/lanes.cl"
 
-// Unit disk, the notes' inversion: r = sqrt(u1), theta = 2 pi u2. pdf 1/pi.
+// Unit disk by inversion (pbrt-v4 §A.5.1): r = sqrt(u1), theta = 2 pi u2. pdf 1/pi.
 inline lv2 square_to_disk(lv2 u) {
     lf r = lf_sqrt(u.x);
     lv2 sc = sincos_2pi(u.y);

@@ -13,7 +13,7 @@
 // top of the picture, as OBJ texture coordinates run). Bilinear filtering wraps
 // around the edges, as the repetition does.
 //
-// Mip level (the notes, section 6): D = log2 L, with L the footprint's width in
+// Mip level (Williams 1983, "Pyramidal parametrics"; pbrt-v4 §10.4.3): D = log2 L, with L the footprint's width in
 // texels of level 0, blended linearly between levels floor(D) and floor(D) + 1.
 // The footprint comes from a ray cone (the integrators: the pixel's spread angle
 // times the distance along camera and specular segments, over |cos| at the hit,

@@ -2,8 +2,8 @@
 
 Each tile result carries Σ f·L and Σ f over its region (tile + filter margin);
 overlapping regions simply add, so the assembled sums equal those of an
-untiled render up to float summation order, and the pixel value is the notes'
-``I = Σ f·L / Σ f``. Where Σ f ≤ 0 (no sample reached the pixel, or the
+untiled render up to float summation order, and the pixel value is the
+filter-weighted average ``I = Σ f·L / Σ f`` (pbrt-v4 §8.8). Where Σ f ≤ 0 (no sample reached the pixel, or the
 negative lobes of a Mitchell filter cancelled it) the pixel is 0.
 """
 

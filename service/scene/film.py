@@ -1,6 +1,6 @@
 """The film: resolution, tiling, the reconstruction filter and output options.
 
-Reconstruction is the notes' weighted average
+Reconstruction is the filter-weighted average (pbrt-v4 §8.8)
 ``I(x, y) = Σ f(x − x_i, y − y_i) L_i / Σ f(x − x_i, y − y_i)``: every
 sample is splatted to all pixels whose centres lie within the filter radius
 (in pixels), so each tile's result covers its pixels plus a margin of

@@ -17,7 +17,7 @@ Both take ``scale`` = (su, sv): the lookup is at (su·u, sv·v), repeating outsi
 [0, 1) (``scale: [4, 4]`` tiles an image four times each way), and ``filter``:
 ``bilinear`` (the default for images) or ``nearest`` (the checkerboard's).
 
-A ``bilinear`` texture is mipmapped (graphics notes, section 6): the level is
+A ``bilinear`` texture is mipmapped (Williams 1983, "Pyramidal parametrics"): the level is
 D = log2 L, L the width in texels of the pixel's footprint on the surface,
 blended linearly between the two nearest levels, each looked up bilinearly.
 The footprint is a ray cone's: the pixel's spread angle times the length of the

@@ -3,8 +3,10 @@
 A transform is a list of steps applied to the object in the order written:
 `[{"scale": 2}, {"rotate_y": 30}, {"translate": [0, 1, 0]}]` scales first,
 then rotates, then translates, i.e. ``M = T · R_y · S`` acting on column
-vectors ``p_world = M @ [x, y, z, 1]``. The matrices are those of the notes
-(translation, scale, rotations about x, y, z by an angle in degrees). A step
+vectors ``p_world = M @ [x, y, z, 1]``. The matrices are the usual homogeneous
+ones (translation, scale, right-handed rotations about x, y, z by an angle in degrees,
+counter-clockwise looking down the axis: Marschner & Shirley, Fundamentals of Computer
+Graphics, §7.1). A step
 may also be a full row-major 4×4 ``matrix``.
 
 Normals do not transform with ``M`` when the scale is not uniform; they take
@@ -39,7 +41,7 @@ def rotation(axis: str, degrees: float) -> np.ndarray:
     c, s = math.cos(t), math.sin(t)
     m = np.eye(4)
     i, j = {"x": (1, 2), "y": (2, 0), "z": (0, 1)}[axis]
-    # R_x, R_y, R_z of the notes: the plane (i, j) rotates by +t.
+    # R_x, R_y, R_z: the plane (i, j) rotates by +t (x: (y, z), y: (z, x), z: (x, y)).
     m[i, i], m[i, j], m[j, i], m[j, j] = c, -s, s, c
     return m
 

@@ -34,7 +34,7 @@ on the marching ``step`` (Beer–Lambert: extinction κ = −ln(1 − a) / refer
 The integrator samples the table at 1025 evenly spaced densities between
 the first and last control point and interpolates linearly between them.
 
-Compositing is the notes' front-to-back scheme with associated colours:
+Compositing is front to back with associated colours (Porter & Duff's "over", 1984):
 ``C ← C + (1 − α_C)·α·rgb``, ``α_C ← α_C + (1 − α_C)·α``, and the march stops
 once ``α_C ≥ early_termination``. Opaque shapes in the scene end the march at
 their depth and are composited behind the volume.
