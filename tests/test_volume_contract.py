@@ -174,6 +174,12 @@ def test_npy_raw_and_nrrd_load_the_same_grid(tmp_path):
     buf = io.BytesIO()
     np.save(buf, np.asfortranarray(g.astype(np.float64)))
     np.testing.assert_array_equal(load_grid(buf.getvalue(), npy), g)
+    # every .npy version numpy writes: 1.0, 2.0 (4-byte header length), 3.0 (UTF-8 header)
+    for version in ((1, 0), (2, 0), (3, 0)):
+        buf = io.BytesIO()
+        np.lib.format.write_array(buf, g, version=version)
+        assert buf.getvalue()[6] == version[0]
+        np.testing.assert_array_equal(load_grid(buf.getvalue(), npy), g)
     for order, dt in (("little", "<u2"), ("big", ">u2"), ("little", "<f4"), ("big", ">i2")):
         raw = _volume(file="g.raw", dims=[5, 4, 3], dtype=np.dtype(dt).name, byte_order=order)
         ints = np.rint(g).astype(dt) if dt[1] != "f" else g.astype(dt)
@@ -204,6 +210,11 @@ def test_bad_grid_files_are_refused_with_the_reason():
         load_grid(buf.getvalue(), npy)
     with pytest.raises(VolumeFileError, match="not a .npy file"):
         load_grid(b"hello world", npy)
+    with pytest.raises(VolumeFileError, match="unsupported .npy version 4"):
+        load_grid(b"\x93NUMPY\x04\x00" + bytes(64), npy)
+    header = b"{'descr': '<f4', 'fortran_order': False, 'shape': (2, 2, 2), 'extra': 1}".ljust(63) + b"\n"
+    with pytest.raises(VolumeFileError, match="cannot parse the .npy header"):
+        load_grid(b"\x93NUMPY\x01\x00" + len(header).to_bytes(2, "little") + header + bytes(32), npy)
     buf = io.BytesIO()
     np.save(buf, np.zeros((10, 10, 10), np.float32))
     with pytest.raises(VolumeFileError, match="1000 voxels exceed the limit max_volume_voxels=999"):

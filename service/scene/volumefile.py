@@ -20,12 +20,12 @@ bzip2 are read.
 
 from __future__ import annotations
 
-import ast
 import io
 import math
 import re
 
 import numpy as np
+from numpy.lib import format as npy_format
 
 from .bounded_read import Corrupt, TooLarge, inflate
 from .volume import Volume, check_voxel_count
@@ -36,30 +36,32 @@ class VolumeFileError(ValueError):
 
 
 _REAL_KINDS = "biuf"
-_NPY_MAX_HEADER = 10_000
+_NPY_MAX_HEADER = 10_000  # numpy's own default max_header_size
 
 
 def _npy_header(data: bytes) -> tuple[tuple[int, ...], np.dtype, bool, int]:
-    """(shape, dtype, fortran_order, data offset) of a .npy file, from its header only."""
-    if data[:6] != b"\x93NUMPY" or len(data) < 10:
-        raise VolumeFileError("not a .npy file (bad magic)")
-    major = data[6]
-    if major == 1:
-        hlen, start = int.from_bytes(data[8:10], "little"), 10
-    elif major in (2, 3):
-        hlen, start = int.from_bytes(data[8:12], "little"), 12
-    else:
-        raise VolumeFileError(f"unsupported .npy version {major}")
-    if hlen > _NPY_MAX_HEADER:  # numpy's own reader stops at 10,000 bytes too
-        raise VolumeFileError(f"the .npy header is {hlen} bytes long, more than {_NPY_MAX_HEADER}")
+    """(shape, dtype, fortran_order, data offset) of a .npy file, from its header only
+    (numpy's own reader, `numpy.lib.format`, which stops at ``_NPY_MAX_HEADER`` bytes
+    before it evaluates the header)."""
+    stream = io.BytesIO(data)
     try:
-        header = ast.literal_eval(data[start : start + hlen].decode("latin1"))
-        shape = tuple(int(n) for n in header["shape"])
-        dtype = np.dtype(header["descr"])
-        fortran = bool(header["fortran_order"])
+        major, _ = npy_format.read_magic(stream)
+    except ValueError:
+        raise VolumeFileError("not a .npy file (bad magic)") from None
+    # Version 3.0 differs from 2.0 only in decoding the header as UTF-8, not latin-1: the
+    # same for every header of a real-number dtype (ASCII), and any other is refused below.
+    read_header = {1: npy_format.read_array_header_1_0, 2: npy_format.read_array_header_2_0, 3: npy_format.read_array_header_2_0}
+    if major not in read_header:
+        raise VolumeFileError(f"unsupported .npy version {major}")
+    start = npy_format.MAGIC_LEN + (2 if major == 1 else 4)  # after the header's length field
+    try:
+        shape, fortran, dtype = read_header[major](stream, max_header_size=_NPY_MAX_HEADER)
     except Exception as e:  # malformed header of any kind
-        raise VolumeFileError(f"cannot parse the .npy header: {e}") from None
-    return shape, dtype, fortran, start + hlen
+        hlen = stream.tell() - start  # how far numpy read: the header, when its length is what it refused
+        if hlen > _NPY_MAX_HEADER:
+            raise VolumeFileError(f"the .npy header is {hlen} bytes long, more than {_NPY_MAX_HEADER}") from None
+        raise VolumeFileError(f"cannot parse the .npy header: {str(e)[:200]}") from None
+    return tuple(shape), dtype, fortran, stream.tell()
 
 
 # NRRD field names compare without spaces and case ("data file", "datafile", "DATA FILE").
