@@ -11,17 +11,19 @@ CLI upload ``../../.ssh/id_rsa`` or ``/etc/shadow``. `FarmClient.events` follows
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import hashlib
 import json
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import httpx
-from httpx_sse import connect_sse
+import tenacity
+from httpx_sse import EventSource, connect_sse
 
+from .backoff import exponential
 from .jobs import TERMINAL_STATES
 from .scene import validate_scene
 from .scene.limits import Limits
@@ -140,17 +142,23 @@ class FarmClient:
         after it instead of starting with a snapshot.
         """
         last_id: str | None = after
-        delay, down_since = 0.2, None
+        dropped: httpx.TransportError | None = None  # what ended the last connection: an outage begins
         while True:
-            headers = {"Last-Event-ID": last_id} if last_id else {}
-            try:
-                with connect_sse(
-                    self.http, "GET", f"/v1/jobs/{job_id}/events", headers=headers, timeout=httpx.Timeout(60.0, read=60.0)
-                ) as source:
-                    if source.response.status_code >= 400:
-                        source.response.read()
-                        _raise_for(source.response)
-                    down_since, delay = None, 0.2
+            # Reconnect while the API is down or answers 5xx, backing off from 0.2 s up to 5 s, for
+            # reconnect_for seconds from the first failure (then its error is raised); a 4xx is final.
+            for attempt in tenacity.Retrying(
+                retry=tenacity.retry_if_exception(_worth_reconnecting),
+                stop=tenacity.stop_after_delay(reconnect_for),
+                wait=exponential(0.2, 5.0),
+                reraise=True,
+            ):
+                with attempt:
+                    if dropped is not None:  # the outage's first failure: back off before reconnecting
+                        failed, dropped = dropped, None
+                        raise failed
+                    connection, source = self._connect_events(job_id, last_id)
+            with connection:
+                try:
                     for message in source.iter_sse():
                         if not message.data:
                             continue
@@ -163,16 +171,32 @@ class FarmClient:
                         job_gone = "tile" not in payload and "task" not in payload and "not found" in payload.get("message", "")
                         if kind == "error" and job_gone:
                             return
-                # The server ended the stream without a terminal state (deleted job): stop.
-                return
-            except (httpx.TransportError, FarmError) as e:
-                if isinstance(e, FarmError) and e.status < 500:
-                    raise
-                down_since = down_since or time.monotonic()
-                if time.monotonic() - down_since > reconnect_for:
-                    raise
-                time.sleep(delay)
-                delay = min(delay * 2, 5.0)
+                except httpx.TransportError as e:
+                    dropped = e
+                    continue
+            # The server ended the stream without a terminal state (deleted job): stop.
+            return
+
+    def _connect_events(self, job_id: str, last_id: str | None) -> tuple[contextlib.ExitStack, EventSource]:
+        """An open event stream (FarmError for an error status) and what closes it."""
+        headers = {"Last-Event-ID": last_id} if last_id else {}
+        connection = contextlib.ExitStack()
+        try:
+            source = connection.enter_context(
+                connect_sse(self.http, "GET", f"/v1/jobs/{job_id}/events", headers=headers, timeout=httpx.Timeout(60.0, read=60.0))
+            )
+            if source.response.status_code >= 400:
+                source.response.read()
+                _raise_for(source.response)
+        except BaseException:
+            connection.close()
+            raise
+        return connection, source
+
+
+def _worth_reconnecting(e: BaseException) -> bool:
+    """The API is unreachable or failing (5xx): it may be restarting."""
+    return isinstance(e, httpx.TransportError) or (isinstance(e, FarmError) and e.status >= 500)
 
 
 def load_scene_file(path: Path) -> dict:

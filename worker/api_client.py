@@ -10,13 +10,15 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import NoReturn
 
 import httpx
+import tenacity
 
 from service.atomicfile import make_private, write_atomic
+from service.backoff import exponential, failure, next_sleep
 
 log = logging.getLogger("clfarm.worker.api")
 
@@ -31,6 +33,10 @@ class ApiRefused(RuntimeError):
 
 class GaveUp(RuntimeError):
     """keep_trying() returned False before the API answered."""
+
+
+class _Unavailable(Exception):
+    """The API did not answer, or answered 5xx: worth retrying (the reason is the message)."""
 
 
 def _detail(resp: httpx.Response) -> str:
@@ -51,22 +57,35 @@ class ApiClient:
         self.http.close()
 
     def _call(self, method: str, url: str, keep_trying: Callable[[], bool] = lambda: True, **kw) -> httpx.Response:
-        delay = 0.1
-        while True:
+        """The response to a request, retried while the API is unreachable or answers 5xx:
+        backing off from 0.1 s, doubling up to ``backoff_max``, until ``keep_trying()`` is false
+        (`GaveUp`). A 4xx is `ApiRefused` at once."""
+
+        def attempt() -> httpx.Response:
             try:
                 resp = self.http.request(method, url, **kw)
-                if resp.status_code < 500:
-                    if resp.status_code >= 400:
-                        raise ApiRefused(resp.status_code, _detail(resp))
-                    return resp
-                reason = f"HTTP {resp.status_code}: {_detail(resp)}"
             except httpx.TransportError as e:
-                reason = f"{type(e).__name__}: {e}"
-            if not keep_trying():
-                raise GaveUp(reason)
-            log.warning("API %s %s failed (%s); retrying in %.1f s", method, url, reason, delay)
-            time.sleep(delay)
-            delay = min(delay * 2, self.backoff_max)
+                raise _Unavailable(f"{type(e).__name__}: {e}") from None
+            if resp.status_code >= 500:
+                raise _Unavailable(f"HTTP {resp.status_code}: {_detail(resp)}")
+            if resp.status_code >= 400:
+                raise ApiRefused(resp.status_code, _detail(resp))
+            return resp
+
+        def log_retry(state: tenacity.RetryCallState) -> None:
+            log.warning("API %s %s failed (%s); retrying in %.1f s", method, url, failure(state), next_sleep(state))
+
+        def gave_up(state: tenacity.RetryCallState) -> NoReturn:
+            raise GaveUp(str(failure(state)))
+
+        retrying = tenacity.Retrying(
+            retry=tenacity.retry_if_exception_type(_Unavailable),
+            stop=lambda _: not keep_trying(),
+            wait=exponential(0.1, self.backoff_max),
+            before_sleep=log_retry,
+            retry_error_callback=gave_up,
+        )
+        return retrying(attempt)
 
     def wait_ready(self, keep_trying: Callable[[], bool]) -> None:
         self._call("GET", "/readyz", keep_trying)

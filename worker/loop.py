@@ -38,6 +38,7 @@ job's scene.
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
 import secrets
@@ -47,11 +48,14 @@ import threading
 import time
 import traceback
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NoReturn, TypeVar
 
 import redis
+import tenacity
 
+from service.backoff import exponential, failure, next_sleep
 from service.protocol.queue import Queue, Task, connect
 from service.scene import tile_grid, validate_scene
 from service.settings import Settings, get_settings
@@ -64,6 +68,8 @@ if TYPE_CHECKING:
     from .device import Device
 
 log = logging.getLogger("clfarm.worker")
+
+T = TypeVar("T")
 
 EXIT_TASK_TIMEOUT = 75  # EX_TEMPFAIL: a task hung past tile_timeout_seconds; restart this worker
 
@@ -152,7 +158,7 @@ class Worker:
                 task, doorbell = self._claim()
                 if task is None:
                     if doorbell is not None:
-                        self._redis(lambda doorbell=doorbell: self.queue.wait_for_work(doorbell, idle_wait))
+                        self._redis(functools.partial(self.queue.wait_for_work, doorbell, idle_wait))
                     continue
                 self._run_task(task)
         except GaveUp:
@@ -168,18 +174,29 @@ class Worker:
             log.info("worker %s stopped", self.id)
 
     # -- Redis with backoff ----------------------------------------------------------------
-    def _redis(self, fn, give_up_when_stopping: bool = True, patience: float | None = None):
-        """Call fn until Redis answers; give up when stopping, or after ``patience`` seconds."""
-        delay, start = 0.1, time.monotonic()
-        while True:
-            try:
-                return fn()
-            except (redis.ConnectionError, redis.TimeoutError, OSError) as e:
-                if (give_up_when_stopping and self.stopping.is_set()) or (patience is not None and time.monotonic() - start > patience):
-                    raise GaveUp(str(e)) from None
-                log.warning("Redis unreachable (%s); retrying in %.1f s", e, delay)
-                time.sleep(delay)
-                delay = min(delay * 2, self.settings.backoff_max_seconds)
+    def _redis(self, fn: Callable[[], T], give_up_when_stopping: bool = True, patience: float | None = None) -> T:
+        """Call fn until Redis answers; give up when stopping, or after ``patience`` seconds.
+
+        Backs off exponentially from 0.1 s, doubling up to ``backoff_max_seconds``."""
+        start = time.monotonic()
+
+        def give_up(_: tenacity.RetryCallState) -> bool:
+            return (give_up_when_stopping and self.stopping.is_set()) or (patience is not None and time.monotonic() - start > patience)
+
+        def log_retry(state: tenacity.RetryCallState) -> None:
+            log.warning("Redis unreachable (%s); retrying in %.1f s", failure(state), next_sleep(state))
+
+        def gave_up(state: tenacity.RetryCallState) -> NoReturn:
+            raise GaveUp(str(failure(state))) from None
+
+        retrying = tenacity.Retrying(
+            retry=tenacity.retry_if_exception_type((redis.ConnectionError, redis.TimeoutError, OSError)),
+            stop=give_up,
+            wait=exponential(0.1, self.settings.backoff_max_seconds),
+            before_sleep=log_retry,
+            retry_error_callback=gave_up,
+        )
+        return retrying(fn)
 
     def _held(self) -> list[Task]:
         """The tasks in hand besides the one rendering: their lapsed leases are renewed by a claim, not taken over."""
