@@ -98,7 +98,7 @@ class DeviceGeometry:
     n_triangles: int
     n_spheres: int
     nbytes: int
-    kernel_args: list = field(default_factory=list)
+    kernel_args: GeometryArgs = field(default_factory=GeometryArgs)
     n_parallelograms: int = 0
 
     @property

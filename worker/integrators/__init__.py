@@ -8,11 +8,14 @@ scene's ``integrator.type``.
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from service.scene.tiles import Tile
 
 from ..film import SampleBuffers
+
+if TYPE_CHECKING:
+    from ..geometry import GeometryArgs
 
 
 class DeviceIntegrator(Protocol):
@@ -20,7 +23,7 @@ class DeviceIntegrator(Protocol):
         """Enqueue samples [sample0, sample0 + n_samples) of every pixel of the tile."""
 
 
-def make_integrator(device, scene, compiled, geometry_args: list, scene_args: list, assets=None, bounds=None) -> DeviceIntegrator:
+def make_integrator(device, scene, compiled, geometry_args: GeometryArgs, scene_args: list, assets=None, bounds=None) -> DeviceIntegrator:
     kind = scene.integrator.type
     if kind == "path":
         from .path import PathTracer
