@@ -176,8 +176,20 @@ class FarmClient:
                 except httpx.TransportError as e:
                     dropped = e
                     continue
-            # The server ended the stream without a terminal state (deleted job): stop.
-            return
+            # The server ended the stream cleanly before the job ended: an API shutting down closes
+            # its streams so, and so does a deleted job's. Ask which; go on following a live job.
+            try:
+                job = self.job(job_id)
+            except FarmError as e:
+                if e.status == 404:
+                    return  # deleted
+                raise
+            except httpx.TransportError as e:
+                dropped = e  # the API is going down: back off and reconnect
+                continue
+            if job["state"] in _TERMINAL:
+                yield "snapshot", job
+                return
 
     def _connect_events(self, job_id: str, last_id: str | None) -> tuple[contextlib.ExitStack, EventSource]:
         """An open event stream (FarmError for an error status) and what closes it."""

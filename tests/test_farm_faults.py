@@ -6,10 +6,13 @@ from __future__ import annotations
 
 import os
 import signal
+import threading
 import time
 
 import pytest
 from farm_fixtures import REPO, TESTS, assert_same_image, farm_factory, render_in_process, slow_spp, tiny_scene  # noqa: F401
+
+from service.client import FarmClient
 
 FAULTY_ENV = {"PYTHONPATH": f"{TESTS}{os.pathsep}{REPO}"}
 
@@ -199,3 +202,33 @@ def test_a_clean_job_logs_no_lost_lease(farm_factory):
     log = (farm.logs / "worker0.log").read_text()
     assert "INFO clfarm.worker: job" in log, "the log is the worker's"
     assert "lost the lease" not in log and "taken over" not in log, [line for line in log.splitlines() if "lost" in line]
+
+
+def test_the_event_stream_follows_a_job_across_an_api_restart(farm_factory):
+    """An API shutting down ends its event streams cleanly; the client asks whether the job lives
+    on and follows it to its end (it used to stop there, as for a deleted job)."""
+    farm = farm_factory(workers=1, lease=3.0)
+    farm.wait_workers(1)
+    jid = farm.client.submit(tiny_scene(width=32, height=16, tile=16, spp=slow_spp(1.5), seed=5))["id"]
+    follower = FarmClient(farm.url, farm.settings.token)
+    seen: list[tuple[str, dict]] = []
+    first = threading.Event()
+    errors: list[BaseException] = []
+
+    def follow() -> None:
+        try:
+            for kind, payload in follower.events(jid, reconnect_for=60):
+                seen.append((kind, payload))
+                first.set()
+        except BaseException as e:  # reported by the assertion below
+            errors.append(e)
+
+    thread = threading.Thread(target=follow, daemon=True)
+    thread.start()
+    assert first.wait(60), "no event before the restart"
+    farm.stop_api()
+    farm.start_api()
+    thread.join(120)
+    assert not thread.is_alive() and not errors, errors
+    kind, payload = seen[-1]
+    assert kind in ("state", "snapshot") and payload["state"] == "done", seen[-3:]
