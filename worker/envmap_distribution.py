@@ -2,7 +2,7 @@
 
 A piecewise-constant 2-D density over the image's (u, v) ∈ [0, 1)², weighted by
 luminance × sin θ (pbrt-v4 section 12.5.2 "Image Infinite Lights" with section
-A.5 "Sampling Multidimensional Functions"; the notes' sampling section: the
+A.5 "Sampling Multidimensional Functions"; the
 marginal density of rows, then the conditional density of the columns of a
 row, each inverted through its CDF):
 

@@ -1,4 +1,4 @@
-// The orthographic camera: the notes' parallel projection. Every primary ray
+// The orthographic camera: the parallel (orthographic) projection. Every primary ray
 // points along forward; its origin is the film position's point of a film
 // rectangle of world-space size film_width x film_height, centred on the origin
 // and spanned by the unit right and up axes (film y downward, as the pinhole's):

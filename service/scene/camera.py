@@ -17,10 +17,10 @@
   aspect), or ``scale``: Mitsuba 3's ``orthographic`` with a uniform to_world
   scale s, whose film is 2s wide. No ``fov``.
 
-The view matrix is the notes' ``M_v = R^{-1} T^{-1}``: translate the eye to
+The view matrix is ``M_v = R^{-1} T^{-1}`` (Marschner & Shirley, Fundamentals of Computer Graphics, §7.1.3): translate the eye to
 the origin, then rotate so that the gaze ``g`` maps to −z, the up vector
 ``t`` to +y and ``g × t`` to +x. The camera looks down −z in camera space.
-The perspective projection is the notes' ``M_p`` with
+The perspective projection is OpenGL's ``M_p`` (glFrustum) with
 ``t = n·tan(fovY/2)``, ``r = aspect·t``, ``l = −r``, ``b = −t``.
 
 Image conventions: pixel (0, 0) is the top-left corner, row 0 is the first
@@ -178,7 +178,7 @@ class Camera(ContractModel):
         return right, up, -g
 
     def view_matrix(self) -> np.ndarray:
-        """World → camera: M_v = R^{-1} T^{-1} (the notes' view matrix)."""
+        """World → camera: M_v = R^{-1} T^{-1} (the look-at view matrix)."""
         right, up, back = self.basis()
         r_inv = np.eye(4)
         r_inv[0, :3], r_inv[1, :3], r_inv[2, :3] = right, up, back
@@ -190,8 +190,8 @@ class Camera(ContractModel):
         return np.linalg.inv(self.view_matrix())
 
     def projection_matrix(self, aspect: float) -> np.ndarray:
-        """The notes' perspective matrix M_p (OpenGL clip space, z_ndc in [-1, 1]); for an
-        orthographic camera the notes' orthographic one (the film rectangle to [-1, 1]²)."""
+        """The perspective matrix M_p (OpenGL's glFrustum: clip space, z_ndc in [-1, 1]); for an
+        orthographic camera OpenGL's glOrtho (the film rectangle to [-1, 1]²)."""
         n, f = self.near, self.far
         if self.type == "orthographic":
             w, h = self.film_size(aspect)

@@ -8,7 +8,7 @@ camera does not fly off when the shot runs past its last key).
 
 * ``step``         the value of the last key at or before ``t``.
 * ``linear``       ``p_i + (p_{i+1} − p_i)·u`` with ``u = (t − t_i)/(t_{i+1} − t_i)``.
-* ``natural_cubic`` the notes' cubic spline (curves section): one cubic
+* ``natural_cubic`` the natural cubic spline (Burden & Faires, Numerical Analysis, §3.5): one cubic
   ``a_i + b_i(x − x_i) + c_i(x − x_i)² + d_i(x − x_i)³`` per segment, through
   every key, with the value, the first and the second derivative continuous at
   every inner key, and the natural end conditions ``S''(x_0) = S''(x_n) = 0``.
@@ -122,7 +122,7 @@ def natural_second_derivatives(times, values) -> np.ndarray:
 
 
 def natural_cubic_coefficients(times, values) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The notes' (a_i, b_i, c_i, d_i) of every segment: S(x) = a + b(x−x_i) + c(x−x_i)² + d(x−x_i)³."""
+    """The coefficients (a_i, b_i, c_i, d_i) of every segment: S(x) = a + b(x−x_i) + c(x−x_i)² + d(x−x_i)³."""
     x, y = _rows(times, values)
     m = natural_second_derivatives(x, y)
     h = np.diff(x)[:, None]

@@ -1,4 +1,4 @@
-"""Colour from spectra: blackbodies and sampled spectra to the film's linear RGB (the notes' XYZ section).
+"""Colour from spectra: blackbodies and sampled spectra to the film's linear RGB (CIE 1931 XYZ; Wyszecki & Stiles, Color Science, §3.3).
 
 The film's colour space is linear sRGB / Rec. 709: primaries R (0.64, 0.33),
 G (0.30, 0.60), B (0.15, 0.06), white D65 (0.3127, 0.3290) — what the EXR's

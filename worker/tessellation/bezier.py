@@ -1,4 +1,4 @@
-"""Bézier patches (the graphics notes' curves and geometric-model sections).
+"""Bézier patches (Farin, Curves and Surfaces for CAGD, ch. 4 and 14: Bernstein form, de Casteljau).
 
 A patch of degree (n, m) has a control net P of (n + 1) × (m + 1) points:
 

@@ -1,4 +1,4 @@
-"""B-spline surfaces: the Cox–de Boor basis on open uniform knots (the graphics notes' curves section).
+"""B-spline surfaces: the Cox–de Boor basis on open uniform knots (de Boor 1972; Piegl & Tiller, The NURBS Book, ch. 2).
 
     Nᵢ,₀(t) = 1 if tᵢ <= t < tᵢ₊₁ else 0
     Nᵢ,ₚ(t) = (t − tᵢ)/(tᵢ₊ₚ − tᵢ) Nᵢ,ₚ₋₁(t) + (tᵢ₊ₚ₊₁ − t)/(tᵢ₊ₚ₊₁ − tᵢ₊₁) Nᵢ₊₁,ₚ₋₁(t)   (0/0 = 0)

@@ -1,4 +1,5 @@
-"""Catmull-Clark subdivision of a triangle and quad mesh (the graphics notes' geometric-model section).
+"""Catmull-Clark subdivision of a triangle and quad mesh (Catmull & Clark 1978; DeRose, Kass & Truong 1998:
+the boundary and crease rules).
 
 One level, for a mesh of vertices P, faces (triangles and quads, counter-clockwise):
 
