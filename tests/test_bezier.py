@@ -150,5 +150,24 @@ def test_pixel_tolerance_is_finer_near_the_camera_and_bounds_the_projected_error
         counts.append(s.shapes[0].triangle_count(s.view()))
     assert counts[0] < counts[1] < counts[2]
     # the conversion itself: 1 pixel of a 16-pixel-high film at 40° and distance 3 from the eye
-    tol = pixel_tolerance(1.0, np.array([[0.0, 0.0, 0.0]]), (0.0, 0.0, 3.0), 40.0, 16)
+    tol = pixel_tolerance(1.0, np.array([[0.0, 0.0, 0.0]]), (0.0, 0.0, 3.0), 2 * np.tan(np.radians(20)) / 16)
     np.testing.assert_allclose(tol, 2 * 3 * np.tan(np.radians(20)) / 16)
+
+
+def test_an_orthographic_camera_has_the_same_pixel_tolerance_at_every_distance():
+    """An orthographic pixel spans film height / height world units wherever the patch is (it has no fov),
+    and the early count on the parsed JSON agrees with the model's."""
+    from service.scene.json_limits import count_problems
+    from service.scene.limits import DEFAULT_LIMITS
+
+    net = random_net(12) * 0.2
+    shape = {"type": "bezier_patches", "patches": [net.reshape(16, 3).tolist()], "tolerance": 1.0, "pixel_tolerance": 0.5}
+    counts = []
+    for z in (-20.0, -5.0, 1.0):
+        doc = scene([dict(shape, transform=[{"translate": [0, 0, z]}])])
+        doc["camera"] = {**{k: v for k, v in doc["camera"].items() if k != "fov"}, "type": "orthographic", "film_height": 2.0}
+        s = validate_scene(doc)
+        assert s.view().per_distance == 0.0 and s.view().constant == 2.0 / s.film.height
+        counts.append(s.shapes[0].triangle_count(s.view()))
+        assert count_problems(doc, DEFAULT_LIMITS) == []
+    assert counts[0] == counts[1] == counts[2] > 2

@@ -168,6 +168,16 @@ class Camera(ContractModel):
         w = 2.0 * float(self.scale or 1.0)
         return w, w / aspect
 
+    def pixel_span(self, width: int, height: int) -> tuple[float, float]:
+        """(a, b): one pixel of a width × height film spans a·d + b world units at distance d in front of
+        the camera: a pinhole's or thin lens's 2·tan(fov_y/2)/height per unit distance, an orthographic
+        camera's film height / height at any distance."""
+        aspect = width / height
+        if self.type == "orthographic":
+            return 0.0, self.film_size(aspect)[1] / height
+        assert self.fov is not None  # the validator requires it of every other type
+        return 2.0 * tan_half_fov_y(self.fov, self.fov_axis, aspect) / height, 0.0
+
     def basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Orthonormal (right, up, back) = (ĝ×t̂, t̂, −ĝ) in world space."""
         g = np.subtract(self.target, self.eye).astype(np.float64)

@@ -95,10 +95,11 @@ def _tessellated_triangles(shape: dict, data: dict, limits: Limits) -> int:
         return 0
     view = None
     camera, film = data.get("camera"), data.get("film")
-    if isinstance(camera, dict) and isinstance(film, dict) and type(film.get("height")) is int and film["height"] >= 1:
+    size = [film.get(k) for k in ("width", "height")] if isinstance(film, dict) else []
+    if isinstance(camera, dict) and len(size) == 2 and all(type(v) is int and v >= 1 for v in size):
         try:
             cam = Camera.model_validate(camera, context={"limits": limits})
-            view = View(cam.eye, cam.fov, film["height"])
+            view = View(cam.eye, *cam.pixel_span(int(size[0] or 1), int(size[1] or 1)))
         except (ValidationError, ValueError, TypeError):
             view = None
     return model.triangle_count(view)

@@ -118,7 +118,7 @@ class Scene(ContractModel):
 
     def view(self) -> View:
         """The camera and film facts a pixel tolerance needs."""
-        return View(self.camera.eye, self.camera.fov, self.film.height)
+        return View(self.camera.eye, *self.camera.pixel_span(self.film.width, self.film.height))
 
     def inline_triangle_count(self) -> int:
         """Triangles known from the scene alone: inline meshes (after subdivision), the fixed shapes and what
@@ -167,7 +167,7 @@ class Scene(ContractModel):
     def textures(self) -> list[tuple[str, tuple, Texture]]:
         """(path in the scene, key path in its JSON, texture) of every texture: named
         materials' first, then inline ones of shapes, in order."""
-        out = []
+        out: list[tuple[str, tuple, Texture]] = []
         for name, m in self.materials.items():
             for field, t in getattr(m, "textures", dict)().items():
                 out.append((f"materials.{name}.{field}", ("materials", name, field), t))

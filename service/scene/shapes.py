@@ -224,11 +224,13 @@ class Box(ShapeBase):
 
 
 class View(NamedTuple):
-    """What a pixel tolerance needs of the scene: the camera's eye and vertical field of view, the film's height."""
+    """What a pixel tolerance needs of the scene: the camera's eye, and the world span of one pixel at
+    distance d, ``per_distance·d + constant`` (`Camera.pixel_span`: a pinhole's grows with d, an
+    orthographic camera's is constant)."""
 
     eye: tuple[float, float, float]
-    fov: float
-    height: int
+    per_distance: float
+    constant: float
 
 
 class SmoothShape(ShapeBase):
@@ -263,7 +265,7 @@ class SmoothShape(ShapeBase):
             return tol
         pts = groups if groups is not None else self.world_points()[None]
         world = transform_points(m, np.asarray(pts, np.float64).reshape(-1, 3)).reshape(len(pts), -1, 3)
-        px = tb.pixel_tolerance(self.pixel_tolerance, world, view.eye, view.fov, view.height)
+        px = tb.pixel_tolerance(self.pixel_tolerance, world, view.eye, view.per_distance, view.constant)
         px = np.minimum(tol, np.atleast_1d(px) * (tol / self.tolerance))  # the same stretch as the world tolerance
         return px if groups is not None else float(px[0])
 

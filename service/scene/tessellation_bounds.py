@@ -148,10 +148,11 @@ def world_tolerance(tol: float, matrix: np.ndarray) -> float:
     return tol / s if s > 0 else tol
 
 
-def pixel_tolerance(pixels: float, points_world: np.ndarray, eye, fov_deg: float, height: int):
+def pixel_tolerance(pixels: float, points_world: np.ndarray, eye, per_distance: float, constant: float = 0.0):
     """World units that ``pixels`` of the film span at the distance of the nearest point of the points' bounding box.
 
-    A pinhole camera's pixel at distance d spans 2·d·tan(fov/2)/height world units; the
+    A pixel at distance d spans ``per_distance·d + constant`` world units (a pinhole camera's
+    2·d·tan(fov_y/2)/height; an orthographic camera's film height / height, whatever d); the
     nearest point of the box (a Bézier or B-spline lies in its control points' hull, so in
     their box) gives the smallest, the safe one. An eye inside the box gives 0 (the
     shape is then cut at ``max_segments``). ``points_world``: (k, 3) for one shape (a (1,)
@@ -161,4 +162,4 @@ def pixel_tolerance(pixels: float, points_world: np.ndarray, eye, fov_deg: float
     e = np.asarray(eye, np.float64)
     nearest = np.clip(e, p.min(1), p.max(1))
     d = np.linalg.norm(nearest - e, axis=-1)
-    return pixels * 2.0 * d * math.tan(math.radians(fov_deg) / 2.0) / max(height, 1)
+    return pixels * (per_distance * d + constant)

@@ -17,16 +17,22 @@ quad or box face, tested at once) counts once.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 import kernels
 from kernels.layout.kernel_args import PATH_SETTINGS_PARAMS
 from service.scene import Scene
+from service.scene.integrator import PathIntegrator
 from service.scene.tiles import Tile
 
 from ..device import Device, KernelLauncher
 from ..film import SampleBuffers
 from .kernel_binding import N_TILE_ARGS, camera_args, tile_args
+
+if TYPE_CHECKING:
+    from ..geometry import GeometryArgs
 
 SAMPLER_KIND = {"sobol": 0, "independent": 1}
 BUILD_OPTIONS = ("-cl-mad-enable",)
@@ -41,7 +47,7 @@ class PathTracer:
         self,
         device: Device,
         scene: Scene,
-        geometry_args: list,
+        geometry_args: GeometryArgs,
         scene_args: list,
         camera: dict,
         n_prims: int | None = None,
@@ -59,6 +65,8 @@ class PathTracer:
         program = device.program(kernels.source("integrators/path.cl", f"#define LANES {self.lanes}\n{prelude}"), BUILD_OPTIONS)
         self.kernel = cl.Kernel(program, "path_trace")
         integ = scene.integrator
+        if not isinstance(integ, PathIntegrator):
+            raise ValueError(f"integrator: the path tracer renders path scenes, not {integ.type}")
         film = scene.film
         if n_prims is None:
             n_prims = geometry_args.n_primitives  # worker.geometry.GeometryArgs
