@@ -2088,7 +2088,13 @@ components:
                 conductor: '#/components/schemas/Conductor'
                 dielectric: '#/components/schemas/Dielectric'
                 diffuse: '#/components/schemas/Diffuse'
+                gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                rough_conductor: '#/components/schemas/RoughConductor'
+                rough_dielectric: '#/components/schemas/RoughDielectric'
+                rough_plastic: '#/components/schemas/RoughPlastic'
+                thin_dielectric: '#/components/schemas/ThinDielectric'
+                two_sided: '#/components/schemas/TwoSided'
               propertyName: type
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
@@ -2096,6 +2102,12 @@ components:
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
+            - $ref: '#/components/schemas/RoughConductor'
+            - $ref: '#/components/schemas/RoughDielectric'
+            - $ref: '#/components/schemas/ThinDielectric'
+            - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/GltfPbr'
+            - $ref: '#/components/schemas/TwoSided'
           title: Material
         emission:
           anyOf:
@@ -2639,6 +2651,46 @@ components:
           type: number
       title: GaussianFilter
       type: object
+    GltfPbr:
+      additionalProperties: false
+      properties:
+        type:
+          const: gltf_pbr
+          default: gltf_pbr
+          description: '`gltf_pbr`: glTF 2.0''s metallic-roughness BRDF (specification appendix B: Schlick Fresnel, F0 = 0.04
+            for dielectrics, GGX with alpha = roughness^2 and the separable Smith G)'
+          title: Type
+          type: string
+        base_color:
+          default:
+          - 1.0
+          - 1.0
+          - 1.0
+          description: glTF baseColorFactor (linear RGB)
+          maxItems: 3
+          minItems: 3
+          prefixItems:
+          - type: number
+          - type: number
+          - type: number
+          title: Base Color
+          type: array
+        metallic:
+          default: 1.0
+          description: 'glTF metallicFactor: 0 dielectric, 1 metal'
+          maximum: 1.0
+          minimum: 0.0
+          title: Metallic
+          type: number
+        roughness:
+          default: 1.0
+          description: 'glTF roughnessFactor r, GGX alpha = r^2 (>= 0.01: no smooth limit here)'
+          maximum: 1.0
+          minimum: 0.01
+          title: Roughness
+          type: number
+      title: GltfPbr
+      type: object
     ImageTexture:
       additionalProperties: false
       properties:
@@ -2772,7 +2824,13 @@ components:
                 conductor: '#/components/schemas/Conductor'
                 dielectric: '#/components/schemas/Dielectric'
                 diffuse: '#/components/schemas/Diffuse'
+                gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                rough_conductor: '#/components/schemas/RoughConductor'
+                rough_dielectric: '#/components/schemas/RoughDielectric'
+                rough_plastic: '#/components/schemas/RoughPlastic'
+                thin_dielectric: '#/components/schemas/ThinDielectric'
+                two_sided: '#/components/schemas/TwoSided'
               propertyName: type
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
@@ -2780,6 +2838,12 @@ components:
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
+            - $ref: '#/components/schemas/RoughConductor'
+            - $ref: '#/components/schemas/RoughDielectric'
+            - $ref: '#/components/schemas/ThinDielectric'
+            - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/GltfPbr'
+            - $ref: '#/components/schemas/TwoSided'
           title: Material
         emission:
           anyOf:
@@ -3192,7 +3256,13 @@ components:
                 conductor: '#/components/schemas/Conductor'
                 dielectric: '#/components/schemas/Dielectric'
                 diffuse: '#/components/schemas/Diffuse'
+                gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                rough_conductor: '#/components/schemas/RoughConductor'
+                rough_dielectric: '#/components/schemas/RoughDielectric'
+                rough_plastic: '#/components/schemas/RoughPlastic'
+                thin_dielectric: '#/components/schemas/ThinDielectric'
+                two_sided: '#/components/schemas/TwoSided'
               propertyName: type
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
@@ -3200,6 +3270,12 @@ components:
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
+            - $ref: '#/components/schemas/RoughConductor'
+            - $ref: '#/components/schemas/RoughDielectric'
+            - $ref: '#/components/schemas/ThinDielectric'
+            - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/GltfPbr'
+            - $ref: '#/components/schemas/TwoSided'
           title: Material
         emission:
           anyOf:
@@ -3307,7 +3383,13 @@ components:
                 conductor: '#/components/schemas/Conductor'
                 dielectric: '#/components/schemas/Dielectric'
                 diffuse: '#/components/schemas/Diffuse'
+                gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                rough_conductor: '#/components/schemas/RoughConductor'
+                rough_dielectric: '#/components/schemas/RoughDielectric'
+                rough_plastic: '#/components/schemas/RoughPlastic'
+                thin_dielectric: '#/components/schemas/ThinDielectric'
+                two_sided: '#/components/schemas/TwoSided'
               propertyName: type
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
@@ -3315,6 +3397,12 @@ components:
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
+            - $ref: '#/components/schemas/RoughConductor'
+            - $ref: '#/components/schemas/RoughDielectric'
+            - $ref: '#/components/schemas/ThinDielectric'
+            - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/GltfPbr'
+            - $ref: '#/components/schemas/TwoSided'
           title: Material
         emission:
           anyOf:
@@ -3404,6 +3492,354 @@ components:
       - rotate_z
       title: RotateZ
       type: object
+    RoughConductor:
+      additionalProperties: false
+      properties:
+        roughness:
+          anyOf:
+          - type: number
+          - maxItems: 2
+            minItems: 2
+            prefixItems:
+            - type: number
+            - type: number
+            type: array
+          - type: 'null'
+          default: null
+          description: 'perceptual roughness r in (0, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the tangent). Give
+            this, `alpha` or `alpha_u`/`alpha_v`; none: alpha = 0.1 (Mitsuba''s default)'
+          title: Roughness
+        alpha:
+          anyOf:
+          - maximum: 1.0
+            minimum: 0.0001
+            type: number
+          - type: 'null'
+          default: null
+          description: the GGX alpha itself (Mitsuba's `alpha`), isotropic
+          title: Alpha
+        alpha_u:
+          anyOf:
+          - maximum: 1.0
+            minimum: 0.0001
+            type: number
+          - type: 'null'
+          default: null
+          description: GGX alpha along the tangent (with `alpha_v`)
+          title: Alpha U
+        alpha_v:
+          anyOf:
+          - maximum: 1.0
+            minimum: 0.0001
+            type: number
+          - type: 'null'
+          default: null
+          description: GGX alpha along the bitangent (with `alpha_u`)
+          title: Alpha V
+        type:
+          const: rough_conductor
+          default: rough_conductor
+          description: '`rough_conductor`: a GGX microfacet metal (Mitsuba''s roughconductor)'
+          title: Type
+          type: string
+        material:
+          anyOf:
+          - type: string
+          - type: 'null'
+          default: null
+          description: 'a named metal''s complex index (Mitsuba 3''s presets: Au, Ag, Cu, Al, Cr, ...); the default is Au'
+          title: Material
+        eta:
+          anyOf:
+          - maxItems: 3
+            minItems: 3
+            prefixItems:
+            - type: number
+            - type: number
+            - type: number
+            type: array
+          - type: 'null'
+          default: null
+          description: real part of the complex index per RGB channel (with `k`), instead of `material`
+          title: Eta
+        k:
+          anyOf:
+          - maxItems: 3
+            minItems: 3
+            prefixItems:
+            - type: number
+            - type: number
+            - type: number
+            type: array
+          - type: 'null'
+          default: null
+          description: imaginary part (absorption) of the complex index per RGB channel (with `eta`)
+          title: K
+        base_color:
+          anyOf:
+          - maxItems: 3
+            minItems: 3
+            prefixItems:
+            - type: number
+            - type: number
+            - type: number
+            type: array
+          - type: 'null'
+          default: null
+          description: 'instead of an index: the reflectance at normal incidence F0, with the F82-tint Fresnel F(mu) = Schlick(F0,
+            mu) - a mu (1 - mu)^6 (Hoffman 2023, OpenPBR''s metal)'
+          title: Base Color
+        f82_tint:
+          default:
+          - 1.0
+          - 1.0
+          - 1.0
+          description: 'with `base_color`: the reflectance at mu = 1/7 (about 82 degrees) relative to Schlick''s; 1 is plain
+            Schlick'
+          maxItems: 3
+          minItems: 3
+          prefixItems:
+          - type: number
+          - type: number
+          - type: number
+          title: F82 Tint
+          type: array
+        specular_reflectance:
+          default:
+          - 1.0
+          - 1.0
+          - 1.0
+          description: linear-RGB factor on the Fresnel reflectance
+          maxItems: 3
+          minItems: 3
+          prefixItems:
+          - type: number
+          - type: number
+          - type: number
+          title: Specular Reflectance
+          type: array
+      title: RoughConductor
+      type: object
+    RoughDielectric:
+      additionalProperties: false
+      properties:
+        roughness:
+          anyOf:
+          - type: number
+          - maxItems: 2
+            minItems: 2
+            prefixItems:
+            - type: number
+            - type: number
+            type: array
+          - type: 'null'
+          default: null
+          description: 'perceptual roughness r in (0, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the tangent). Give
+            this, `alpha` or `alpha_u`/`alpha_v`; none: alpha = 0.1 (Mitsuba''s default)'
+          title: Roughness
+        alpha:
+          anyOf:
+          - maximum: 1.0
+            minimum: 0.0001
+            type: number
+          - type: 'null'
+          default: null
+          description: the GGX alpha itself (Mitsuba's `alpha`), isotropic
+          title: Alpha
+        alpha_u:
+          anyOf:
+          - maximum: 1.0
+            minimum: 0.0001
+            type: number
+          - type: 'null'
+          default: null
+          description: GGX alpha along the tangent (with `alpha_v`)
+          title: Alpha U
+        alpha_v:
+          anyOf:
+          - maximum: 1.0
+            minimum: 0.0001
+            type: number
+          - type: 'null'
+          default: null
+          description: GGX alpha along the bitangent (with `alpha_u`)
+          title: Alpha V
+        type:
+          const: rough_dielectric
+          default: rough_dielectric
+          description: '`rough_dielectric`: GGX-rough glass, reflection and refraction (Walter et al. 2007)'
+          title: Type
+          type: string
+        ior:
+          anyOf:
+          - exclusiveMinimum: 1.0
+            maximum: 10.0
+            type: number
+          - type: 'null'
+          default: null
+          description: interior index of refraction, exterior 1 (default 1.5)
+          title: Ior
+        int_ior:
+          anyOf:
+          - maximum: 10.0
+            minimum: 1.0
+            type: number
+          - type: 'null'
+          default: null
+          description: interior index (Mitsuba's int_ior), instead of `ior`
+          title: Int Ior
+        ext_ior:
+          anyOf:
+          - maximum: 10.0
+            minimum: 1.0
+            type: number
+          - type: 'null'
+          default: null
+          description: exterior index (Mitsuba's ext_ior; default 1)
+          title: Ext Ior
+        specular_reflectance:
+          default:
+          - 1.0
+          - 1.0
+          - 1.0
+          description: linear-RGB factor on the reflected light
+          maxItems: 3
+          minItems: 3
+          prefixItems:
+          - type: number
+          - type: number
+          - type: number
+          title: Specular Reflectance
+          type: array
+        specular_transmittance:
+          default:
+          - 1.0
+          - 1.0
+          - 1.0
+          description: linear-RGB factor on the refracted light
+          maxItems: 3
+          minItems: 3
+          prefixItems:
+          - type: number
+          - type: number
+          - type: number
+          title: Specular Transmittance
+          type: array
+      title: RoughDielectric
+      type: object
+    RoughPlastic:
+      additionalProperties: false
+      properties:
+        roughness:
+          anyOf:
+          - type: number
+          - maxItems: 2
+            minItems: 2
+            prefixItems:
+            - type: number
+            - type: number
+            type: array
+          - type: 'null'
+          default: null
+          description: 'perceptual roughness r in (0, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the tangent). Give
+            this, `alpha` or `alpha_u`/`alpha_v`; none: alpha = 0.1 (Mitsuba''s default)'
+          title: Roughness
+        alpha:
+          anyOf:
+          - maximum: 1.0
+            minimum: 0.0001
+            type: number
+          - type: 'null'
+          default: null
+          description: the GGX alpha itself (Mitsuba's `alpha`), isotropic
+          title: Alpha
+        alpha_u:
+          anyOf:
+          - maximum: 1.0
+            minimum: 0.0001
+            type: number
+          - type: 'null'
+          default: null
+          description: GGX alpha along the tangent (with `alpha_v`)
+          title: Alpha U
+        alpha_v:
+          anyOf:
+          - maximum: 1.0
+            minimum: 0.0001
+            type: number
+          - type: 'null'
+          default: null
+          description: GGX alpha along the bitangent (with `alpha_u`)
+          title: Alpha V
+        type:
+          const: rough_plastic
+          default: rough_plastic
+          description: '`rough_plastic`: a Lambertian base under a GGX-rough dielectric coat'
+          title: Type
+          type: string
+        diffuse_reflectance:
+          default:
+          - 0.5
+          - 0.5
+          - 0.5
+          description: linear-RGB albedo of the base
+          maxItems: 3
+          minItems: 3
+          prefixItems:
+          - type: number
+          - type: number
+          - type: number
+          title: Diffuse Reflectance
+          type: array
+        specular_reflectance:
+          default:
+          - 1.0
+          - 1.0
+          - 1.0
+          description: linear-RGB factor on the coat's reflection
+          maxItems: 3
+          minItems: 3
+          prefixItems:
+          - type: number
+          - type: number
+          - type: number
+          title: Specular Reflectance
+          type: array
+        ior:
+          anyOf:
+          - exclusiveMinimum: 1.0
+            maximum: 10.0
+            type: number
+          - type: 'null'
+          default: null
+          description: the coat's index of refraction, exterior 1 (default 1.49)
+          title: Ior
+        int_ior:
+          anyOf:
+          - maximum: 10.0
+            minimum: 1.0
+            type: number
+          - type: 'null'
+          default: null
+          description: the coat's index (Mitsuba's int_ior), instead of `ior`
+          title: Int Ior
+        ext_ior:
+          anyOf:
+          - maximum: 10.0
+            minimum: 1.0
+            type: number
+          - type: 'null'
+          default: null
+          description: the exterior index (Mitsuba's ext_ior; default 1)
+          title: Ext Ior
+        nonlinear:
+          default: false
+          description: 'true: the base-coat interreflections as the physical series rho / (1 - F_dr rho) (saturates colours);
+            false (Mitsuba''s default): rho / (1 - F_dr), linear in the albedo'
+          title: Nonlinear
+          type: boolean
+      title: RoughPlastic
+      type: object
     Scale:
       additionalProperties: false
       properties:
@@ -3435,7 +3871,13 @@ components:
                 conductor: '#/components/schemas/Conductor'
                 dielectric: '#/components/schemas/Dielectric'
                 diffuse: '#/components/schemas/Diffuse'
+                gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                rough_conductor: '#/components/schemas/RoughConductor'
+                rough_dielectric: '#/components/schemas/RoughDielectric'
+                rough_plastic: '#/components/schemas/RoughPlastic'
+                thin_dielectric: '#/components/schemas/ThinDielectric'
+                two_sided: '#/components/schemas/TwoSided'
               propertyName: type
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
@@ -3443,6 +3885,12 @@ components:
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
+            - $ref: '#/components/schemas/RoughConductor'
+            - $ref: '#/components/schemas/RoughDielectric'
+            - $ref: '#/components/schemas/ThinDielectric'
+            - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/GltfPbr'
+            - $ref: '#/components/schemas/TwoSided'
           title: Material
         emission:
           anyOf:
@@ -3537,6 +3985,72 @@ components:
           type: number
       title: TentFilter
       type: object
+    ThinDielectric:
+      additionalProperties: false
+      properties:
+        type:
+          const: thin_dielectric
+          default: thin_dielectric
+          description: '`thin_dielectric`: a smooth pane of negligible thickness (a window); reflects or passes straight through'
+          title: Type
+          type: string
+        ior:
+          anyOf:
+          - exclusiveMinimum: 1.0
+            maximum: 10.0
+            type: number
+          - type: 'null'
+          default: null
+          description: the pane's index of refraction, exterior 1 (default 1.5)
+          title: Ior
+        int_ior:
+          anyOf:
+          - maximum: 10.0
+            minimum: 1.0
+            type: number
+          - type: 'null'
+          default: null
+          description: the pane's index (Mitsuba's int_ior), instead of `ior`
+          title: Int Ior
+        ext_ior:
+          anyOf:
+          - maximum: 10.0
+            minimum: 1.0
+            type: number
+          - type: 'null'
+          default: null
+          description: the surrounding index (Mitsuba's ext_ior; default 1)
+          title: Ext Ior
+        specular_reflectance:
+          default:
+          - 1.0
+          - 1.0
+          - 1.0
+          description: linear-RGB factor on the reflected light
+          maxItems: 3
+          minItems: 3
+          prefixItems:
+          - type: number
+          - type: number
+          - type: number
+          title: Specular Reflectance
+          type: array
+        specular_transmittance:
+          default:
+          - 1.0
+          - 1.0
+          - 1.0
+          description: linear-RGB factor on the transmitted light
+          maxItems: 3
+          minItems: 3
+          prefixItems:
+          - type: number
+          - type: number
+          - type: number
+          title: Specular Transmittance
+          type: array
+      title: ThinDielectric
+      type: object
     Translate:
       additionalProperties: false
       properties:
@@ -3553,6 +4067,32 @@ components:
       required:
       - translate
       title: Translate
+      type: object
+    TwoSided:
+      additionalProperties: false
+      properties:
+        type:
+          const: two_sided
+          default: two_sided
+          description: '`two_sided`: shades its `bsdf`''s back face as the front'
+          title: Type
+          type: string
+        bsdf:
+          description: 'the one-sided material to wrap: rough_conductor, rough_plastic or gltf_pbr'
+          discriminator:
+            mapping:
+              gltf_pbr: '#/components/schemas/GltfPbr'
+              rough_conductor: '#/components/schemas/RoughConductor'
+              rough_plastic: '#/components/schemas/RoughPlastic'
+            propertyName: type
+          oneOf:
+          - $ref: '#/components/schemas/RoughConductor'
+          - $ref: '#/components/schemas/RoughPlastic'
+          - $ref: '#/components/schemas/GltfPbr'
+          title: Bsdf
+      required:
+      - bsdf
+      title: TwoSided
       type: object
     Volume:
       additionalProperties: false
@@ -3780,7 +4320,13 @@ components:
                 conductor: '#/components/schemas/Conductor'
                 dielectric: '#/components/schemas/Dielectric'
                 diffuse: '#/components/schemas/Diffuse'
+                gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                rough_conductor: '#/components/schemas/RoughConductor'
+                rough_dielectric: '#/components/schemas/RoughDielectric'
+                rough_plastic: '#/components/schemas/RoughPlastic'
+                thin_dielectric: '#/components/schemas/ThinDielectric'
+                two_sided: '#/components/schemas/TwoSided'
               propertyName: type
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
@@ -3788,6 +4334,12 @@ components:
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
+            - $ref: '#/components/schemas/RoughConductor'
+            - $ref: '#/components/schemas/RoughDielectric'
+            - $ref: '#/components/schemas/ThinDielectric'
+            - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/GltfPbr'
+            - $ref: '#/components/schemas/TwoSided'
           description: named materials that shapes refer to by name; `default`, unless defined here, is a diffuse of reflectance
             0.5
           title: Materials

@@ -151,8 +151,9 @@ def test_every_contract_material_has_one_device_code():
     from service.scene.materials import Material
 
     types = {get_args(m.model_fields["type"].annotation)[0] for m in get_args(get_args(Material)[0])}
-    assert types == set(materials.MATERIAL_CODES)
-    assert len(set(materials.MATERIAL_CODES.values())) == len(types)
+    # two_sided is a wrapper, no BSDF: its record is its bsdf's with MAT_FLAG_TWO_SIDED set
+    assert types - {"two_sided"} == set(materials.MATERIAL_CODES)
+    assert len(set(materials.MATERIAL_CODES.values())) == len(types) - 1
 
 
 def test_the_contract_holds_no_device_codes():
@@ -184,7 +185,7 @@ def test_arguments_are_bound_by_name():
 READ_BACK = r"""
 #define LANES 1
 #include "lights/light.cl"
-// what the kernels read from the records the host wrote: 8 floats per light, 13 per material
+// what the kernels read from the records the host wrote: 8 floats per light, 16 per material
 __kernel void read_back(SCENE_DATA_PARAMS, __global float* lights_out, __global float* materials_out, __global float* env_out) {
     SceneData sd = scene_data(SCENE_DATA_PARAMS_ARGS);
     for (int i = 0; i < sd.n_lights; ++i) {
@@ -195,10 +196,10 @@ __kernel void read_back(SCENE_DATA_PARAMS, __global float* lights_out, __global 
     }
     for (int i = 0; i < sd.n_materials; ++i) {
         const Material m = scene_material(&sd, i);
-        __global float* o = materials_out + 13 * i;
+        __global float* o = materials_out + 16 * i;
         o[0] = (float)m.type; o[1] = (float)m.flags; o[2] = m.p0; o[3] = m.p1;
         o[4] = m.c0.x; o[5] = m.c0.y; o[6] = m.c0.z; o[7] = m.c1.x; o[8] = m.c1.y; o[9] = m.c1.z;
-        o[10] = m.c2.x; o[11] = m.c2.y; o[12] = m.c2.z;
+        o[10] = m.c2.x; o[11] = m.c2.y; o[12] = m.c2.z; o[13] = m.p2; o[14] = m.p3; o[15] = m.p4;
     }
     const float3 env = environment_radiance(&sd);
     env_out[0] = env.x; env_out[1] = env.y; env_out[2] = env.z; env_out[3] = environment_pdf(&sd);
@@ -228,6 +229,22 @@ def _record_scene():
                 {"type": "sphere", "center": [0, 1, 0], "radius": 0.2, "material": {"type": "conductor", "tint": [0.5, 0.6, 0.7]}},
                 {"type": "sphere", "center": [0, 0, 1], "radius": 0.25, "emission": [3, 2, 1], "material": {"type": "mirror"}},
                 {"type": "rectangle", "emission": [6, 5, 4], "emission_two_sided": True, "transform": [{"translate": [0, 2, 0]}]},
+                # the microfacet types, which also fill p2-p4
+                {
+                    "type": "sphere",
+                    "center": [2, 0, 0],
+                    "radius": 0.2,
+                    "material": {"type": "rough_conductor", "alpha_u": 0.1, "alpha_v": 0.3},
+                },
+                {
+                    "type": "sphere",
+                    "center": [3, 0, 0],
+                    "radius": 0.2,
+                    "material": {"type": "rough_dielectric", "ior": 1.4, "roughness": 0.5},
+                },
+                {"type": "sphere", "center": [4, 0, 0], "radius": 0.2, "material": {"type": "thin_dielectric", "ior": 1.6}},
+                {"type": "sphere", "center": [5, 0, 0], "radius": 0.2, "material": {"type": "rough_plastic", "diffuse_reflectance": 0.3}},
+                {"type": "sphere", "center": [6, 0, 0], "radius": 0.2, "material": {"type": "gltf_pbr", "metallic": 0.3, "roughness": 0.6}},
             ],
             lights=[{"type": "point", "position": [1, 1, 2], "intensity": 2.0}, {"type": "environment", "radiance": 0.05}],
         )
@@ -246,7 +263,7 @@ def _read_back(device, tables: bool, light_dtype: np.dtype):
     sb = SceneBuffers(device, cs)
     prog = device.program(kernels.source_from_text(READ_BACK, "" if tables else "#define SCENE_NO_LANE_TABLES 1\n"))
     n_l, n_m = cs.n_lights, len(cs.materials)
-    outs = [np.zeros(8 * n_l, np.float32), np.zeros(13 * n_m, np.float32), np.zeros(4, np.float32)]
+    outs = [np.zeros(8 * n_l, np.float32), np.zeros(16 * n_m, np.float32), np.zeros(4, np.float32)]
     bufs = [cl.Buffer(device.ctx, cl.mem_flags.WRITE_ONLY, o.nbytes) for o in outs]
     cl.Kernel(prog, "read_back")(device.queue, (1,), None, *sb.kernel_args, *bufs)
     for o, b in zip(outs, bufs, strict=True):
@@ -255,14 +272,17 @@ def _read_back(device, tables: bool, light_dtype: np.dtype):
     lt = cs.lights.reshape(n_l, -1).view(light_dtype)[:, 0]
     want_l = np.column_stack([lt["type"], lt["index"], lt["flags"], lt["pmf"], lt["le"], lt["area"]])
     mt = cs.materials.reshape(n_m, -1).view(np.dtype(materials.MATERIAL.numpy_dtype()))[:, 0]
-    want_m = np.column_stack([mt["type"], mt["flags"], mt["p0"], mt["p1"], mt["c0"], mt["c1"], mt["c2"]])
-    # the readers skip c1 / c2 of types that have none (kept 0)
-    no_c12 = ~np.isin(mt["type"], [materials.CODES["MAT_BLINN_PHONG"], materials.CODES["MAT_CONDUCTOR"]])
-    want_m[no_c12, 7:] = 0.0
+    want_m = np.column_stack([mt["type"], mt["flags"], mt["p0"], mt["p1"], mt["c0"], mt["c1"], mt["c2"], mt["p2"], mt["p3"], mt["p4"]])
+    # the readers skip c1 / c2 of types that have none (kept 0), and p2-p4 of the classic types
+    wide = mt["type"] >= materials.CODES["MAT_ROUGH_CONDUCTOR"]
+    no_c12 = ~np.isin(mt["type"], [materials.CODES["MAT_BLINN_PHONG"], materials.CODES["MAT_CONDUCTOR"]]) & ~wide
+    want_m[no_c12, 7:13] = 0.0
+    want_m[~wide, 13:] = 0.0
+    assert (want_m[wide & (mt["type"] != materials.CODES["MAT_THIN_DIELECTRIC"]), 13] > 0).all()  # the GGX ones have a p2
     assert n_l == 5 and set(lt["type"].astype(int)) == set(lights.TYPES.values.values())
     assert set(mt["type"].astype(int)) == set(materials.MATERIAL_CODES.values())
     env = lt[lt["type"] == lights.TYPES["LIGHT_ENVIRONMENT"]][0]
-    got = (outs[0].reshape(n_l, 8), outs[1].reshape(n_m, 13), outs[2])
+    got = (outs[0].reshape(n_l, 8), outs[1].reshape(n_m, 16), outs[2])
     want = (want_l, want_m, np.array([*env["le"], env["pmf"] / (4 * np.pi)], np.float32))
     return got, want
 

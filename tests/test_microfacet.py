@@ -10,7 +10,8 @@
 - reciprocity of the reflective BSDFs, f(wo, wi) / cos θi == f(wi, wo) / cos θo,
   and the η² rule of the rough dielectric's refraction;
 - the white furnace: a rough conductor with F = 1 reflects exactly the
-  single-scattering albedo ∫ D G2 / (4 cos θo) dωi, integrated here in float64;
+  single-scattering albedo ∫ D G1(wo) G1(wi) / (4 cos θo) dωi (the separable Smith
+  term the BSDFs use, as Mitsuba does), integrated here in float64;
 - the thin dielectric's reflect / transmit choice against the summed series.
 """
 
@@ -387,14 +388,14 @@ def test_dielectric_refraction_eta_squared_rule(prog):
 
 
 def single_scattering_albedo_f64(theta_o, ax, ay):
-    """∫ D(h) G2(wo, wi) / (4 cos θo) dωi over wi.z > 0, as an integral over h (dωi = 4 (wo·h) dωh), float64."""
+    """∫ D(h) G1(wo) G1(wi) / (4 cos θo) dωi over wi.z > 0, as an integral over h (dωi = 4 (wo·h) dωh), float64."""
     wo = np.array([np.sin(theta_o), 0.0, np.cos(theta_o)])
     h, w = hemisphere_quadrature(n_theta_cells=120, n_phi=256, order=10)
     woh = h @ wo
     wi = 2 * woh[..., None] * h - wo
     lam = lambda v: ggx_lambda_f64(v, ax, ay)
     with np.errstate(divide="ignore", invalid="ignore"):
-        g2 = 1.0 / (1.0 + lam(wo[None, None, :]) + lam(wi))
+        g2 = 1.0 / ((1.0 + lam(wo[None, None, :])) * (1.0 + lam(wi)))  # separable Smith, as the BSDFs use
     live = (woh > 0) & (wi[..., 2] > 0)
     integrand = np.where(live, ggx_D_f64(h, ax, ay) * g2 * woh / wo[2], 0.0)
     return float(np.sum(integrand * w))
@@ -479,7 +480,7 @@ def test_gltf_is_the_specifications_brdf(prog, metallic, roughness):
 
 
 def rough_dielectric_albedo_f64(theta_o, ax, ay, eta):
-    """∫ D_wo(h) [F G2(wo, w_r) + (1 - F) G2(wo, w_t)] / G1(wo) dh: the energy a rough dielectric keeps (reflected
+    """∫ D_wo(h) [F G1(w_r) + (1 - F) G1(w_t)] dh (separable Smith): the energy a rough dielectric keeps (reflected
     plus refracted, the refracted radiance's 1/η² undone), single scattering, float64, wo above the surface."""
     wo = np.array([np.sin(theta_o), 0.0, np.cos(theta_o)])
     h, w = hemisphere_quadrature(n_theta_cells=120, n_phi=256, order=10)
@@ -492,8 +493,8 @@ def rough_dielectric_albedo_f64(theta_o, ax, ay, eta):
     cos_t = np.sqrt(np.clip(1 - (1 - c**2) / eta**2, 0, None))
     wt = -wo / eta + (c / eta - cos_t)[..., None] * h
     with np.errstate(divide="ignore", invalid="ignore"):
-        keep_r = np.where(wr[..., 2] > 0, (1 + lam_o) / (1 + lam_o + lam(wr)), 0.0)
-        keep_t = np.where(wt[..., 2] < 0, (1 + lam_o) / (1 + lam_o + lam(wt)), 0.0)
+        keep_r = np.where(wr[..., 2] > 0, 1.0 / (1 + lam(wr)), 0.0)  # G1(wo) G1(wi) / G1(wo)
+        keep_t = np.where(wt[..., 2] < 0, 1.0 / (1 + lam(wt)), 0.0)
     return float(np.sum(vis * (F * keep_r + (1 - F) * keep_t) * w))
 
 

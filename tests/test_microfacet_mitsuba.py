@@ -1,11 +1,9 @@
 """The new BSDFs against Mitsuba 3's own plugins, evaluated by Mitsuba (skipped where mitsuba is not importable).
 
-Mitsuba's microfacet plugins use the separable Smith term G1(wo) G1(wi); ours
-use the height-correlated G2 (Heitz 2014), so the comparison divides ours by G2
-and multiplies by G1 G1 (both computed here in float64): everything else — D,
-the anisotropy axes, the Fresnel terms, Walter's Jacobians and the radiance
-scaling of refraction — must then agree exactly, and so must the pdfs (both
-sample visible normals). The rough plastic's diffuse term is compared with
+Mitsuba's microfacet plugins use the separable Smith term G1(wo) G1(wi), and so
+do ours (kernels/bsdfs/bsdf.cl): everything — D, G, the anisotropy axes, the
+Fresnel terms, Walter's Jacobians and the radiance scaling of refraction — must
+agree exactly, and so must the pdfs (both sample visible normals). The rough plastic's diffuse term is compared with
 Mitsuba's ``plastic`` with nonlinear = true at a coat roughness of 0.001 and away from
 the mirror direction (where the specular lobe is nil); the thin dielectric's
 reflection probability with ``thindielectric``'s.
@@ -16,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.test_microfacet import COND_IOR, DIELECTRIC, PLASTIC, THIN, Program, _random_dirs, ggx_lambda_f64, params
+from tests.test_microfacet import COND_IOR, DIELECTRIC, PLASTIC, THIN, Program, _random_dirs, params
 from worker.fresnel_diffuse import diffuse_fresnel_reflectance
 
 mi = pytest.importorskip("mitsuba")
@@ -42,18 +40,12 @@ def mitsuba_eval(bsdf, wo, wi):
     return np.array(bsdf.eval(ctx, si, mi.Vector3f(*wi)), np.float64), float(bsdf.pdf(ctx, si, mi.Vector3f(*wi)))
 
 
-def _g_ratio(wo, wi, ax, ay):
-    """G1(wo) G1(wi) / G2(wo, wi): Mitsuba's separable Smith over our height-correlated one."""
-    lo, li = ggx_lambda_f64(wo[None], ax, ay)[0], ggx_lambda_f64(wi[None], ax, ay)[0]
-    return (1 + lo + li) / ((1 + lo) * (1 + li))
-
-
 def _compare(prog, kind, p, bsdf, pairs, ax, ay):
     live = 0
     for wo, wi in pairs:
         f, pdf = prog.eval(kind, p, np.array([*wo, 0.0], np.float32), wi[None])
         fm, pm = mitsuba_eval(bsdf, wo, wi)
-        np.testing.assert_allclose(f[0] * _g_ratio(wo, wi, ax, ay), fm, rtol=2e-4, atol=1e-7, err_msg=f"wo={wo} wi={wi}")
+        np.testing.assert_allclose(f[0], fm, rtol=2e-4, atol=1e-7, err_msg=f"wo={wo} wi={wi}")
         np.testing.assert_allclose(pdf[0], pm, rtol=2e-4, atol=1e-7, err_msg=f"pdf wo={wo} wi={wi}")
         live += bool(fm[0] > 0)
     return live

@@ -19,12 +19,25 @@ import numpy as np
 
 from kernels.layout import lanes, lights, materials, scene_records
 from service.scene import Scene
-from service.scene.materials import BlinnPhong, Conductor, Dielectric, Diffuse, Mirror
+from service.scene.materials import (
+    BlinnPhong,
+    Conductor,
+    Dielectric,
+    Diffuse,
+    GltfPbr,
+    Mirror,
+    RoughConductor,
+    RoughDielectric,
+    RoughPlastic,
+    ThinDielectric,
+    TwoSided,
+)
 from service.scene.meshfile import load_mesh
 from service.scene.shapes import Box, Mesh, Quad, Rectangle, Sphere
 from service.scene.transforms import transform_normals, transform_points
 
 from .assets import AssetSource
+from .fresnel_diffuse import diffuse_fresnel_reflectance
 from .geometry import find_parallelograms
 from .texture_atlas import TextureAtlas
 
@@ -36,6 +49,7 @@ PRIM_FLAG_EMIT_TWO_SIDED, PRIM_FLAG_FLIPPED, PRIM_FLAG_TEXTURED = (
     scene_records.PRIM_FLAGS[f"PRIM_FLAG_{f}"] for f in ("EMIT_TWO_SIDED", "FLIPPED", "TEXTURED")
 )
 MAT_FLAG_TWO_SIDED = materials.FLAGS["MAT_FLAG_TWO_SIDED"]
+MAT_FLAG_F82 = materials.FLAGS["MAT_FLAG_F82"]
 MATERIAL_CODES = materials.MATERIAL_CODES
 MATERIAL_DTYPE = np.dtype(materials.MATERIAL.numpy_dtype())
 LIGHT_DTYPE = np.dtype(lights.LIGHT.numpy_dtype())
@@ -108,9 +122,15 @@ def _rgb_or_texture(value) -> tuple:
 
 def material_record(m) -> np.ndarray:
     """The (4, 4) float32 record of kernels/layout/materials.py: MATERIAL."""
+    if isinstance(m, TwoSided):  # the wrapped material's record, shaded from both sides
+        rec = material_record(m.bsdf)
+        rec[0, 1] = float(int(rec[0, 1]) | MAT_FLAG_TWO_SIDED)
+        return rec
     rec = np.zeros((), MATERIAL_DTYPE)
     rec["type"] = MATERIAL_CODES[m.type]
-    if isinstance(m, Diffuse):
+    if isinstance(m, (RoughConductor, RoughDielectric, RoughPlastic, GltfPbr, ThinDielectric)):
+        _microfacet_record(m, rec)
+    elif isinstance(m, Diffuse):
         rec["flags"] = MAT_FLAG_TWO_SIDED if m.two_sided else 0
         rec["c0"] = _rgb_or_texture(m.reflectance)
     elif isinstance(m, BlinnPhong):
@@ -133,6 +153,42 @@ def material_record(m) -> np.ndarray:
     else:  # pragma: no cover - the contract admits no other type
         raise ValueError(f"unknown material type {m.type}")
     return rec.reshape(1).view(np.float32).reshape(4, 4).copy()
+
+
+def _microfacet_record(m, rec: np.ndarray) -> None:
+    """The microfacet-era types' fields (kernels/layout/materials.py's table); one-sided but the dielectrics."""
+    if isinstance(m, RoughConductor):
+        rec["p0"], rec["p2"] = m.alphas()
+        if m.base_color is not None:
+            rec["flags"] = MAT_FLAG_F82
+            rec["c0"], rec["c1"] = m.base_color, m.f82_tint
+        else:
+            rec["c0"], rec["c1"] = m.index()
+        rec["c2"] = m.specular_reflectance
+    elif isinstance(m, RoughDielectric):
+        rec["flags"] = MAT_FLAG_TWO_SIDED
+        rec["p0"] = m.eta()
+        rec["p2"], rec["p3"] = m.alphas()
+        rec["c0"], rec["c1"] = m.specular_reflectance, m.specular_transmittance
+    elif isinstance(m, ThinDielectric):
+        rec["flags"] = MAT_FLAG_TWO_SIDED
+        rec["p0"] = m.eta()
+        rec["c0"], rec["c1"] = m.specular_reflectance, m.specular_transmittance
+    elif isinstance(m, RoughPlastic):
+        eta = m.eta()
+        fdr = diffuse_fresnel_reflectance(1.0 / eta)  # the coat seen from inside (Mitsuba's m_fdr_int)
+        rho = np.asarray(m.diffuse_reflectance, np.float64)
+        if not m.nonlinear:
+            # the device sums rho / (1 - F_dr rho); Mitsuba's linear mode is rho / (1 - F_dr): the albedo
+            # rho' with rho' / (1 - F_dr rho') = rho / (1 - F_dr) is rho / (1 - F_dr + F_dr rho)
+            rho = rho / (1.0 - fdr + fdr * rho)
+        rec["p0"] = eta
+        rec["p2"], rec["p3"] = m.alphas()
+        rec["p4"] = fdr
+        rec["c0"], rec["c1"] = tuple(rho), m.specular_reflectance
+    else:
+        rec["p0"], rec["p2"] = m.metallic, m.roughness
+        rec["c0"] = m.base_color
 
 
 # Lane tables (kernels/layout/lanes.py): the lights and materials of scenes with at

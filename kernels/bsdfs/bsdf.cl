@@ -10,8 +10,13 @@
 // may have different materials; each material's code runs when any lane has it.
 //
 // A material record is four float4 written by worker/scene_compile.py:
-//   m[0] = (type, flags, p0, p1)   flags bit 0: two-sided
-//   m[1], m[2], m[3] = RGB parameters (see each material's file)
+//   m[0] = (type, flags, p0, p1)   flags bit 0: two-sided, bit 1: F82 (rough conductor)
+//   m[1], m[2], m[3] = RGB parameters c0, c1, c2 (see each material's file), whose
+//   fourth words are p2, p3, p4 (the microfacet types: kernels/layout/materials.py)
+//
+// The microfacet types (rough_conductor, rough_dielectric, rough_plastic,
+// gltf_pbr: their own files) use Smith's separable G1(wo) G1(wi), as Mitsuba 3
+// and the glTF specification do (microfacet.cl: ggx_G2_separable).
 #ifndef BSDFS_BSDF_CL
 #define BSDFS_BSDF_CL
 
@@ -28,10 +33,26 @@ typedef struct {
     lv3 c0;    // reflectance / kd / eta / tint
     lv3 c1;    // ks / k
     lv3 c2;    // tint (conductor)
+    lf p2, p3, p4;  // the microfacet types' further scalars (0 elsewhere)
 } Material;
 
+// The microfacet-era types (codes from MAT_ROUGH_CONDUCTOR up) read c1, c2 and p2-p4.
+inline li material_is_wide(li type) { return type >= MAT_ROUGH_CONDUCTOR; }
+
+// p2-p4 of the microfacet types, gathered from the record (they have no lane-table rows).
+inline void material_load_wide(__global const float4* mats, li index, Material* m) {
+    m->p2 = m->p3 = m->p4 = LF(0.0f);
+    li wide = material_is_wide(m->type);
+    if (lany(wide)) {
+        li base = MAT_REC_FLOAT4S * (wide ? index : LI(0));
+        m->p2 = wide ? gather_f4(mats, base + MAT_REC_P2 / 4).w : LF(0.0f);
+        m->p3 = wide ? gather_f4(mats, base + MAT_REC_P3 / 4).w : LF(0.0f);
+        m->p4 = wide ? gather_f4(mats, base + MAT_REC_P4 / 4).w : LF(0.0f);
+    }
+}
+
 // The record of material `index` (per lane). c1 and c2 are loaded only where a
-// lane's material uses them (Blinn-Phong, conductor); elsewhere they are 0.
+// lane's material uses them (Blinn-Phong, conductor, the microfacet types); elsewhere they are 0.
 // table: the materials by field (scene_data.cl's lane tables), or 0: gathers from mats.
 inline Material material_load_from(__global const float4* mats, __global const float* table, li index) {
     Material m;
@@ -42,10 +63,11 @@ inline Material material_load_from(__global const float4* mats, __global const f
         m.p1 = lane_table(table + (LT_MAT_P1 - LT_MAT) * LANE_TABLE_W, index);
         m.c0 = lane_table3(table + (LT_MAT_C0 - LT_MAT) * LANE_TABLE_W, index);
         m.c1 = m.c2 = v3_splat(LF(0.0f));
-        if (lany((m.type == MAT_BLINN_PHONG) | (m.type == MAT_CONDUCTOR))) {
+        if (lany((m.type == MAT_BLINN_PHONG) | (m.type == MAT_CONDUCTOR) | material_is_wide(m.type))) {
             m.c1 = lane_table3(table + (LT_MAT_C1 - LT_MAT) * LANE_TABLE_W, index);
             m.c2 = lane_table3(table + (LT_MAT_C2 - LT_MAT) * LANE_TABLE_W, index);
         }
+        material_load_wide(mats, index, &m);
         return m;
     }
     li base = MAT_REC_FLOAT4S * index;
@@ -56,10 +78,11 @@ inline Material material_load_from(__global const float4* mats, __global const f
     m.p1 = h.w;
     m.c0 = gather_f3(mats, base + MAT_REC_C0 / 4);
     m.c1 = m.c2 = v3_splat(LF(0.0f));
-    if (lany((m.type == MAT_BLINN_PHONG) | (m.type == MAT_CONDUCTOR))) {
+    if (lany((m.type == MAT_BLINN_PHONG) | (m.type == MAT_CONDUCTOR) | material_is_wide(m.type))) {
         m.c1 = gather_f3(mats, base + MAT_REC_C1 / 4);
         m.c2 = gather_f3(mats, base + MAT_REC_C2 / 4);
     }
+    material_load_wide(mats, index, &m);
     return m;
 }
 
@@ -74,7 +97,19 @@ typedef struct {
 } BsdfSample;
 
 inline li material_is_delta(const Material* m) {
-    return (m->type == MAT_MIRROR) | (m->type == MAT_CONDUCTOR) | (m->type == MAT_DIELECTRIC);
+    return (m->type == MAT_MIRROR) | (m->type == MAT_CONDUCTOR) | (m->type == MAT_DIELECTRIC) | (m->type == MAT_THIN_DIELECTRIC);
+}
+
+// Orients a material to the side wo is on (front: wo on the geometric normal's side)
+// and returns the relative index n_t / n_i across the surface along -wo (1 but for the
+// refracting dielectrics): bsdf_sample's eta_rel. A rough dielectric's p0 becomes that
+// relative index, because its eval and pdf (next-event estimation) see wo.z > 0 only.
+inline lf material_orient(Material* m, li front) {
+    li rough = m->type == MAT_ROUGH_DIELECTRIC;
+    li refracts = (m->type == MAT_DIELECTRIC) | rough;
+    lf eta = refracts ? (front ? m->p0 : 1.0f / m->p0) : LF(1.0f);
+    m->p0 = rough ? eta : m->p0;
+    return eta;
 }
 
 inline lv3 reflect_local(lv3 wo) { return v3(-wo.x, -wo.y, wo.z); }
@@ -93,6 +128,35 @@ inline void bsdf_sample_merge(BsdfSample* s, const BsdfSample* t, li mask) {
 #include "bsdfs/blinn_phong.cl"
 #include "bsdfs/conductor.cl"
 #include "bsdfs/dielectric.cl"
+#include "bsdfs/microfacet.cl"
+#include "bsdfs/rough_conductor.cl"
+#include "bsdfs/rough_dielectric.cl"
+#include "bsdfs/thin_dielectric.cl"
+#include "bsdfs/rough_plastic.cl"
+#include "bsdfs/gltf_pbr.cl"
+
+// The microfacet BSDFs' parameters from a record (kernels/layout/materials.py).
+inline ConductorFresnel material_conductor_fresnel(const Material* m) {
+    ConductorFresnel f;
+    f.mode = ((m->flags & MAT_FLAG_F82) != 0) ? LI(CONDUCTOR_FRESNEL_F82) : LI(CONDUCTOR_FRESNEL_IOR);
+    f.c0 = m->c0;
+    f.c1 = m->c1;
+    f.scale = m->c2;
+    return f;
+}
+
+inline RoughPlastic material_rough_plastic(const Material* m) {
+    RoughPlastic p;
+    p.rho = m->c0;
+    p.ks = m->c1;
+    p.eta = m->p0;
+    p.fdr_int = m->p4;
+    p.ax = m->p2;
+    p.ay = m->p3;
+    return p;
+}
+
+inline GltfPbr material_gltf_pbr(const Material* m) { return gltf_pbr_make(m->c0, m->p0, m->p2); }
 
 inline lv3 bsdf_eval(const Material* m, lv3 wo, lv3 wi) {
     lv3 f = v3_splat(LF(0.0f));
@@ -100,6 +164,25 @@ inline lv3 bsdf_eval(const Material* m, lv3 wo, lv3 wi) {
     if (lany(is)) f = v3_sel(is, diffuse_eval(m, wo, wi), f);
     is = m->type == MAT_BLINN_PHONG;
     if (lany(is)) f = v3_sel(is, blinn_phong_eval(m, wo, wi), f);
+    if (lany(material_is_wide(m->type))) {
+        is = m->type == MAT_ROUGH_CONDUCTOR;
+        if (lany(is)) {
+            ConductorFresnel fr = material_conductor_fresnel(m);
+            f = v3_sel(is, rough_conductor_eval(wo, wi, m->p0, m->p2, &fr), f);
+        }
+        is = m->type == MAT_ROUGH_DIELECTRIC;
+        if (lany(is)) f = v3_sel(is, rough_dielectric_eval(wo, wi, m->p2, m->p3, m->p0, m->c0, m->c1), f);
+        is = m->type == MAT_ROUGH_PLASTIC;
+        if (lany(is)) {
+            RoughPlastic p = material_rough_plastic(m);
+            f = v3_sel(is, rough_plastic_eval(&p, wo, wi), f);
+        }
+        is = m->type == MAT_GLTF_PBR;
+        if (lany(is)) {
+            GltfPbr g = material_gltf_pbr(m);
+            f = v3_sel(is, gltf_pbr_eval(&g, wo, wi), f);
+        }
+    }
     return f;
 }
 
@@ -109,6 +192,22 @@ inline lf bsdf_pdf(const Material* m, lv3 wo, lv3 wi) {
     if (lany(is)) p = is ? diffuse_pdf(m, wo, wi) : p;
     is = m->type == MAT_BLINN_PHONG;
     if (lany(is)) p = is ? blinn_phong_pdf(m, wo, wi) : p;
+    if (lany(material_is_wide(m->type))) {
+        is = m->type == MAT_ROUGH_CONDUCTOR;
+        if (lany(is)) p = is ? rough_conductor_pdf(wo, wi, m->p0, m->p2) : p;
+        is = m->type == MAT_ROUGH_DIELECTRIC;
+        if (lany(is)) p = is ? rough_dielectric_pdf(wo, wi, m->p2, m->p3, m->p0) : p;
+        is = m->type == MAT_ROUGH_PLASTIC;
+        if (lany(is)) {
+            RoughPlastic rp = material_rough_plastic(m);
+            p = is ? rough_plastic_pdf(&rp, wo, wi) : p;
+        }
+        is = m->type == MAT_GLTF_PBR;
+        if (lany(is)) {
+            GltfPbr g = material_gltf_pbr(m);
+            p = is ? gltf_pbr_pdf(&g, wo, wi) : p;
+        }
+    }
     return p;
 }
 
@@ -155,6 +254,45 @@ inline li bsdf_sample(const Material* m, lv3 wo, lf u_lobe, lv2 u, lf eta_rel, B
         bsdf_sample_merge(s, &t, is);
         ok = is ? o : ok;
     }
+    if (!lany(material_is_wide(m->type))) return ok;
+    is = m->type == MAT_ROUGH_CONDUCTOR;
+    if (lany(is)) {
+        t = *s;
+        ConductorFresnel fr = material_conductor_fresnel(m);
+        li o = rough_conductor_sample(wo, u, m->p0, m->p2, &fr, &t);
+        bsdf_sample_merge(s, &t, is);
+        ok = is ? o : ok;
+    }
+    is = m->type == MAT_ROUGH_DIELECTRIC;
+    if (lany(is)) {
+        t = *s;
+        li o = rough_dielectric_sample(wo, u_lobe, u, m->p2, m->p3, m->p0, m->c0, m->c1, &t);  // p0: oriented (material_orient)
+        bsdf_sample_merge(s, &t, is);
+        ok = is ? o : ok;
+    }
+    is = m->type == MAT_THIN_DIELECTRIC;
+    if (lany(is)) {
+        t = *s;
+        li o = thin_dielectric_sample(wo, u_lobe, m->p0, m->c0, m->c1, &t);
+        bsdf_sample_merge(s, &t, is);
+        ok = is ? o : ok;
+    }
+    is = m->type == MAT_ROUGH_PLASTIC;
+    if (lany(is)) {
+        t = *s;
+        RoughPlastic p = material_rough_plastic(m);
+        li o = rough_plastic_sample(&p, wo, u_lobe, u, &t);
+        bsdf_sample_merge(s, &t, is);
+        ok = is ? o : ok;
+    }
+    is = m->type == MAT_GLTF_PBR;
+    if (lany(is)) {
+        t = *s;
+        GltfPbr g = material_gltf_pbr(m);
+        li o = gltf_pbr_sample(&g, wo, u_lobe, u, &t);
+        bsdf_sample_merge(s, &t, is);
+        ok = is ? o : ok;
+    }
     return ok;
 }
 
@@ -163,6 +301,11 @@ inline lv3 material_albedo(const Material* m) {
     lv3 a = m->c0;
     a = v3_sel(m->type == MAT_BLINN_PHONG, v3_add(m->c0, m->c1), a);
     a = v3_sel(m->type == MAT_CONDUCTOR, m->c2, a);
+    li rc = m->type == MAT_ROUGH_CONDUCTOR;
+    if (lany(rc)) {  // the reflectance at normal incidence
+        ConductorFresnel fr = material_conductor_fresnel(m);
+        a = v3_sel(rc, conductor_fresnel_eval(&fr, LF(1.0f)), a);
+    }
     return a;
 }
 

@@ -6,7 +6,8 @@
 //
 // Sampling draws h from the visible normals of wo (microfacet.cl) and reflects
 // wo about it, so pdf(wi) = D_wo(h) / (4 wo.h) = G1(wo) D(h) / (4 wo.z) and the
-// weight is scale F G2 / G1(wo).
+// weight is scale F G2 / G1(wo) = scale F G1(wi). G2 = G1(wo) G1(wi), the separable
+// Smith form of Mitsuba 3's roughconductor (microfacet.cl: ggx_G2_separable).
 //
 // The Fresnel term has two modes (a lane mask, so lanes may differ):
 //   CONDUCTOR_FRESNEL_IOR:  c0 = eta, c1 = k per RGB channel: the exact conductor
@@ -69,7 +70,7 @@ inline lv3 rough_conductor_eval(lv3 wo, lv3 wi, lf ax, lf ay, const ConductorFre
     lf hl = v3_dot(h, h);
     ok = ok & (hl > 0.0f);
     h = v3_scale(h, lf_rsqrt(ok ? hl : LF(1.0f)));
-    lf c = ggx_D(h, ax, ay) * ggx_G2(wo, wi, ax, ay) / (4.0f * wo.z);
+    lf c = ggx_D(h, ax, ay) * ggx_G2_separable(wo, wi, ax, ay) / (4.0f * wo.z);
     lv3 f = v3_scale(conductor_fresnel_eval(fr, v3_dot(wo, h)), c);
     return v3_sel(ok, f, v3_splat(LF(0.0f)));
 }
@@ -94,7 +95,7 @@ inline li rough_conductor_sample(lv3 wo, lv2 u, lf ax, lf ay, const ConductorFre
     s->wi = wi;
     s->pdf = ok ? g1 * ggx_D(h, ax, ay) / (4.0f * wo.z) : LF(0.0f);
     ok = ok & (s->pdf > 0.0f);
-    lf w = ggx_G2(wo, wi, ax, ay) / g1;
+    lf w = ggx_G2_separable(wo, wi, ax, ay) / g1;
     s->weight = v3_sel(ok, v3_scale(conductor_fresnel_eval(fr, woh), w), v3_splat(LF(0.0f)));
     s->delta = LI(0);
     s->eta = LF(1.0f);

@@ -10,7 +10,8 @@
 //
 // The generalized half vector (Walter eq. 16): h = normalize(wo + eta' wi),
 // turned to h.z > 0; for reflection eta' = 1 (h = normalize(wo + wi)).
-// F = F_dielectric(wo.h) (fresnel.cl), G2 height-correlated (microfacet.cl).
+// F = F_dielectric(wo.h) (fresnel.cl), G2 = G1(wo) G1(wi), the separable
+// Smith form of Mitsuba 3's roughdielectric (microfacet.cl: ggx_G2_separable).
 //   reflection   (wo.z wi.z > 0):  f = tint_r F D G2 / (4 |wo.z| |wi.z|)
 //   transmission (wo.z wi.z < 0):  f = tint_t (1 - F) D G2 |wi.h| |wo.h| / (|wi.z| |wo.z| (wi.h + wo.h / eta')^2) / eta'^2
 // (Walter eq. 21; the last 1/eta'^2 is radiance transport: the path tracer's
@@ -61,7 +62,7 @@ inline lv3 rough_dielectric_eval(lv3 wo, lv3 wi, lf ax, lf ay, lf eta, lv3 tint_
     li ok = rough_dielectric_half(wo, wi, eta, &h, &etap);
     li refl = wo.z * wi.z > 0.0f;
     lf F = rough_dielectric_F(wo, h, eta);
-    lf DG = ggx_D(h, ax, ay) * ggx_G2(wo, wi, ax, ay);
+    lf DG = ggx_D(h, ax, ay) * ggx_G2_separable(wo, wi, ax, ay);
     lf aco = lf_abs(wo.z);
     lf r = F * DG / (4.0f * aco);
     lf wih = v3_dot(wi, h), woh = v3_dot(wo, h);
@@ -107,7 +108,7 @@ inline li rough_dielectric_sample(lv3 wo, lf u_lobe, lv2 u, lf ax, lf ay, lf eta
     lf jac = refl ? 1.0f / (4.0f * lf_abs(woh)) : lf_abs(wih) / (den * den);
     lf pdf = dvis * jac * (refl ? F : 1.0f - F);
     ok = ok & (pdf > 0.0f);
-    lf w = ggx_G2(wo, wi, ax, ay) / g1;
+    lf w = ggx_G2_separable(wo, wi, ax, ay) / g1;
     s->wi = wi;
     s->pdf = ok ? pdf : LF(0.0f);
     s->weight = v3_sel(ok, v3_sel(refl, v3_scale(tint_r, w), v3_scale(tint_t, w * inv * inv)), v3_splat(LF(0.0f)));

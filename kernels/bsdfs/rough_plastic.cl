@@ -3,7 +3,8 @@
 // with the coat made rough (Mitsuba's `roughplastic`; Weidlich & Wilkie 2007,
 // "Arbitrarily Layered Micro-Facet Surfaces"):
 //
-//   f = ks F(wo.h) D(h) G2(wo, wi) / (4 wo.z wi.z)                              specular (GGX, microfacet.cl)
+//   f = ks F(wo.h) D(h) G2(wo, wi) / (4 wo.z wi.z)                              specular (GGX, microfacet.cl;
+//                                                                                G2 = G1(wo) G1(wi) as Mitsuba's roughplastic)
 //     + rho (1 - F(wi.z)) (1 - F(wo.z)) / (pi eta^2 (1 - F_dr rho))             diffuse
 //
 // F = F_dielectric(., eta) (fresnel.cl). The diffuse term: light enters through
@@ -58,7 +59,7 @@ inline lv3 rough_plastic_eval(const RoughPlastic* p, lv3 wo, lv3 wi) {
     lf Fh = fresnel_dielectric(v3_dot(wo, h), p->eta, &cos_t);
     lf Fi = fresnel_dielectric(lf_max(wi.z, LF(0.0f)), p->eta, &cos_t);
     lf Fo = fresnel_dielectric(lf_max(wo.z, LF(0.0f)), p->eta, &cos_t);
-    lf spec = Fh * ggx_D(h, p->ax, p->ay) * ggx_G2(wo, wi, p->ax, p->ay) / (4.0f * wo.z);
+    lf spec = Fh * ggx_D(h, p->ax, p->ay) * ggx_G2_separable(wo, wi, p->ax, p->ay) / (4.0f * wo.z);
     lf dk = (1.0f - Fi) * (1.0f - Fo) * wi.z * INV_PI_F / (p->eta * p->eta);
     lv3 diff = v3(p->rho.x / (1.0f - p->fdr_int * p->rho.x), p->rho.y / (1.0f - p->fdr_int * p->rho.y),
                   p->rho.z / (1.0f - p->fdr_int * p->rho.z));

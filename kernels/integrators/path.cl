@@ -257,10 +257,8 @@ __kernel void path_trace(
             const li front = v3_dot(s.ng, wo) > 0.0f;
             const lv3 ng = v3_sel(front, s.ng, v3_neg(s.ng));
             lv3 ns = v3_sel(front, s.ns, v3_neg(s.ns));
-            const li dielectric = m.type == MAT_DIELECTRIC;
-            const lf eta_rel = dielectric ? (front ? m.p0 : 1.0f / m.p0) : LF(1.0f);
-            live &= dielectric | front | ((m.flags & MAT_FLAG_TWO_SIDED) != 0) |
-                    !((m.type == MAT_DIFFUSE) | (m.type == MAT_BLINN_PHONG));
+            const lf eta_rel = material_orient(&m, front);
+            live &= front | ((m.flags & MAT_FLAG_TWO_SIDED) != 0);  // every two-sided-by-nature type has the flag
             ns = v3_sel(v3_dot(ns, wo) <= 0.0f, ng, ns);   // shading normal facing away: fall back to geometry
             lv3 tt, tb;
             onb_from_normal(ns, &tt, &tb);
@@ -295,7 +293,9 @@ __kernel void path_trace(
             beta = v3_sel(live, v3_mul(beta, bs.weight), beta);
             eta_scale = live ? eta_scale * (bs.eta * bs.eta) : eta_scale;
             prev_pdf = live ? bs.pdf : prev_pdf;
-            prev_delta = live ? bs.delta : prev_delta;
+            // Next-event estimation samples wo's side only (nee_sample), so a refracted direction is
+            // reached by BSDF sampling alone: the emitter it meets takes full weight, as after a delta lobe.
+            prev_delta = live ? (bs.delta | refracted) : prev_delta;
             cone = (live & bs.delta) ? cone : LF(-1.0f);
             prev_p = v3_sel(live, s.p, prev_p);
 

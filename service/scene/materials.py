@@ -9,6 +9,35 @@
                    complex index ``eta + i·k`` (per RGB channel), times ``tint``.
 * ``dielectric``   smooth glass: Snell refraction n_i sin θ_i = n_t sin θ_t with Fresnel
                    reflectance; reflection or refraction chosen with probability F.
+* ``rough_conductor``  a GGX microfacet metal (kernels/bsdfs/rough_conductor.cl): a complex
+                   index per RGB channel (a named ``material`` preset, or ``eta``/``k``), or a
+                   reflectance colour (``base_color`` with the F82 tint, Hoffman 2023).
+* ``rough_dielectric`` GGX reflection and refraction (Walter et al. 2007).
+* ``thin_dielectric``  a smooth pane of negligible thickness (a window): reflects, or passes
+                   straight through; both lobes are deltas.
+* ``rough_plastic``    a Lambertian base under a GGX-rough dielectric coat.
+* ``gltf_pbr``     glTF 2.0's metallic-roughness model (base colour, metallic, roughness,
+                   F0 = 0.04 for the dielectric part).
+* ``two_sided``    a wrapper: its ``bsdf`` (rough_conductor, rough_plastic or gltf_pbr) shaded
+                   on the back face as on the front.
+
+Roughness. The microfacet materials take a perceptual ``roughness`` r with GGX
+α = r² (glTF 2.0, Disney), or the distribution's own ``alpha`` (Mitsuba's
+parameter, the same number a Mitsuba scene has), or ``alpha_u``/``alpha_v`` (or
+``roughness: [u, v]``) for an anisotropic surface (u along the surface's tangent).
+A smooth surface is the exact delta material (``conductor``, ``dielectric``): a
+rough material refuses roughness 0 (α must be ≥ 1e-4), it never becomes GGX with
+α → 0.
+
+Shadowing. rough_conductor, rough_dielectric and rough_plastic use Smith's
+separable masking-shadowing G1(wo)·G1(wi), as Mitsuba 3's roughconductor,
+roughdielectric and roughplastic do, so that the same scene renders the same
+image in both; gltf_pbr uses it too, as the glTF specification's formula does.
+(The height-correlated G2 of microfacet.cl is a little brighter at grazing angles.)
+
+One-sided. rough_conductor, rough_plastic and gltf_pbr are black from behind, as
+Mitsuba's BSDFs are; wrap them in ``two_sided``. The dielectrics are two-sided by
+nature. The new materials take RGB values, not textures (yet).
 
 ``reflectance`` (diffuse) and ``kd`` (blinn_phong) may be a texture instead of an
 RGB triple (`service.scene.textures`); a Blinn-Phong ``kd`` texture is clamped to
@@ -23,8 +52,9 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
+from .conductor_presets import conductor_preset, names
 from .textures import Reflectance, Texture
 from .types import RGB, Albedo, ContractModel
 
@@ -85,4 +115,214 @@ class Dielectric(ContractModel):
     tint: Albedo = Field(default=(1.0, 1.0, 1.0), description="scales reflection and transmission")
 
 
-Material = Annotated[Diffuse | BlinnPhong | Mirror | Conductor | Dielectric, Field(discriminator="type")]
+ALPHA_MIN = 1e-4  # kernels/bsdfs/microfacet.cl: GGX_ALPHA_MIN
+ALPHA_DEFAULT = 0.1  # Mitsuba's default alpha
+
+
+class MicrofacetRoughness(ContractModel):
+    """The roughness fields of the GGX materials: one of roughness, alpha, alpha_u + alpha_v."""
+
+    roughness: float | tuple[float, float] | None = Field(
+        default=None,
+        description="perceptual roughness r in (0, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the tangent). "
+        "Give this, `alpha` or `alpha_u`/`alpha_v`; none: alpha = 0.1 (Mitsuba's default)",
+    )
+    alpha: float | None = Field(default=None, ge=ALPHA_MIN, le=1.0, description="the GGX alpha itself (Mitsuba's `alpha`), isotropic")
+    alpha_u: float | None = Field(default=None, ge=ALPHA_MIN, le=1.0, description="GGX alpha along the tangent (with `alpha_v`)")
+    alpha_v: float | None = Field(default=None, ge=ALPHA_MIN, le=1.0, description="GGX alpha along the bitangent (with `alpha_u`)")
+
+    @field_validator("roughness")
+    @classmethod
+    def _roughness_range(cls, v):
+        for i, r in enumerate((v,) if isinstance(v, float) else (v or ())):
+            where = "" if isinstance(v, float) else f"[{i}]"
+            if not r * r >= ALPHA_MIN or r > 1.0:
+                raise ValueError(f"{where}must be in [0.01, 1] (alpha = roughness^2 >= 1e-4); a smooth surface is the smooth material")
+        return v
+
+    @model_validator(mode="after")
+    def _one_roughness(self):
+        given = [n for n in ("roughness", "alpha") if getattr(self, n) is not None]
+        if (self.alpha_u is None) != (self.alpha_v is None):
+            raise ValueError("alpha_u: alpha_u and alpha_v go together")
+        if self.alpha_u is not None:
+            given.append("alpha_u")
+        if len(given) > 1:
+            raise ValueError(f"{given[1]}: give one of roughness, alpha, alpha_u/alpha_v (got {', '.join(given)})")
+        return self
+
+    def alphas(self) -> tuple[float, float]:
+        """(alpha_u, alpha_v) of the GGX distribution."""
+        if isinstance(self.roughness, float):
+            return self.roughness**2, self.roughness**2
+        if self.roughness is not None:
+            return self.roughness[0] ** 2, self.roughness[1] ** 2
+        if self.alpha is not None:
+            return self.alpha, self.alpha
+        if self.alpha_u is not None and self.alpha_v is not None:
+            return self.alpha_u, self.alpha_v
+        return ALPHA_DEFAULT, ALPHA_DEFAULT
+
+
+class RoughConductor(MicrofacetRoughness):
+    type: Literal["rough_conductor"] = Field(
+        default="rough_conductor", description="`rough_conductor`: a GGX microfacet metal (Mitsuba's roughconductor)"
+    )
+    material: str | None = Field(
+        default=None, description="a named metal's complex index (Mitsuba 3's presets: Au, Ag, Cu, Al, Cr, ...); the default is Au"
+    )
+    eta: RGB | None = Field(default=None, description="real part of the complex index per RGB channel (with `k`), instead of `material`")
+    k: RGB | None = Field(default=None, description="imaginary part (absorption) of the complex index per RGB channel (with `eta`)")
+    base_color: Albedo | None = Field(
+        default=None,
+        description="instead of an index: the reflectance at normal incidence F0, with the F82-tint Fresnel "
+        "F(mu) = Schlick(F0, mu) - a mu (1 - mu)^6 (Hoffman 2023, OpenPBR's metal)",
+    )
+    f82_tint: Albedo = Field(
+        default=(1.0, 1.0, 1.0),
+        description="with `base_color`: the reflectance at mu = 1/7 (about 82 degrees) relative to Schlick's; 1 is plain Schlick",
+    )
+    specular_reflectance: Albedo = Field(default=(1.0, 1.0, 1.0), description="linear-RGB factor on the Fresnel reflectance")
+
+    @model_validator(mode="after")
+    def _one_fresnel(self) -> RoughConductor:
+        if (self.eta is None) != (self.k is None):
+            raise ValueError("eta: eta and k go together")
+        given = [n for n, v in (("material", self.material), ("eta", self.eta), ("base_color", self.base_color)) if v is not None]
+        if len(given) > 1:
+            raise ValueError(f"{given[1]}: give one of material, eta/k, base_color (got {', '.join(given)})")
+        if self.material is not None:
+            try:
+                conductor_preset(self.material)
+            except KeyError:
+                raise ValueError(f"material: unknown conductor {self.material!r} (one of {', '.join(names())})") from None
+        if self.eta is not None and min(self.eta) <= 0.0:
+            raise ValueError("eta: must be > 0 in every channel")
+        if self.base_color is None and self.f82_tint != (1.0, 1.0, 1.0):
+            raise ValueError("f82_tint: applies only with base_color")
+        return self
+
+    def index(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """(eta, k) of the index modes (not with base_color)."""
+        if self.eta is not None and self.k is not None:
+            return self.eta, self.k
+        return conductor_preset(self.material or "Au")
+
+
+def _ior_pair(ior: float | None, int_ior: float | None, ext_ior: float | None) -> float:
+    """eta = interior / exterior index; raises naming the field."""
+    if ior is not None and (int_ior is not None or ext_ior is not None):
+        raise ValueError("ior: give ior, or int_ior and ext_ior")
+    if ior is not None:
+        return ior
+    eta = (1.5 if int_ior is None else int_ior) / (1.0 if ext_ior is None else ext_ior)
+    if abs(eta - 1.0) < 1e-4:
+        raise ValueError("int_ior: must differ from ext_ior (an index-matched surface is invisible)")
+    return eta
+
+
+class RoughDielectric(MicrofacetRoughness):
+    type: Literal["rough_dielectric"] = Field(
+        default="rough_dielectric", description="`rough_dielectric`: GGX-rough glass, reflection and refraction (Walter et al. 2007)"
+    )
+    ior: float | None = Field(default=None, gt=1.0, le=10.0, description="interior index of refraction, exterior 1 (default 1.5)")
+    int_ior: float | None = Field(default=None, ge=1.0, le=10.0, description="interior index (Mitsuba's int_ior), instead of `ior`")
+    ext_ior: float | None = Field(default=None, ge=1.0, le=10.0, description="exterior index (Mitsuba's ext_ior; default 1)")
+    specular_reflectance: Albedo = Field(default=(1.0, 1.0, 1.0), description="linear-RGB factor on the reflected light")
+    specular_transmittance: Albedo = Field(default=(1.0, 1.0, 1.0), description="linear-RGB factor on the refracted light")
+
+    @model_validator(mode="after")
+    def _eta(self) -> RoughDielectric:
+        self.eta()
+        return self
+
+    def eta(self) -> float:
+        """interior / exterior index."""
+        return _ior_pair(self.ior, self.int_ior, self.ext_ior)
+
+
+class ThinDielectric(ContractModel):
+    type: Literal["thin_dielectric"] = Field(
+        default="thin_dielectric",
+        description="`thin_dielectric`: a smooth pane of negligible thickness (a window); reflects or passes straight through",
+    )
+    ior: float | None = Field(default=None, gt=1.0, le=10.0, description="the pane's index of refraction, exterior 1 (default 1.5)")
+    int_ior: float | None = Field(default=None, ge=1.0, le=10.0, description="the pane's index (Mitsuba's int_ior), instead of `ior`")
+    ext_ior: float | None = Field(default=None, ge=1.0, le=10.0, description="the surrounding index (Mitsuba's ext_ior; default 1)")
+    specular_reflectance: Albedo = Field(default=(1.0, 1.0, 1.0), description="linear-RGB factor on the reflected light")
+    specular_transmittance: Albedo = Field(default=(1.0, 1.0, 1.0), description="linear-RGB factor on the transmitted light")
+
+    @model_validator(mode="after")
+    def _eta(self) -> ThinDielectric:
+        self.eta()
+        return self
+
+    def eta(self) -> float:
+        """pane / surrounding index."""
+        return _ior_pair(self.ior, self.int_ior, self.ext_ior)
+
+
+class RoughPlastic(MicrofacetRoughness):
+    type: Literal["rough_plastic"] = Field(
+        default="rough_plastic", description="`rough_plastic`: a Lambertian base under a GGX-rough dielectric coat"
+    )
+    diffuse_reflectance: Albedo = Field(default=(0.5, 0.5, 0.5), description="linear-RGB albedo of the base")
+    specular_reflectance: Albedo = Field(default=(1.0, 1.0, 1.0), description="linear-RGB factor on the coat's reflection")
+    ior: float | None = Field(default=None, gt=1.0, le=10.0, description="the coat's index of refraction, exterior 1 (default 1.49)")
+    int_ior: float | None = Field(default=None, ge=1.0, le=10.0, description="the coat's index (Mitsuba's int_ior), instead of `ior`")
+    ext_ior: float | None = Field(default=None, ge=1.0, le=10.0, description="the exterior index (Mitsuba's ext_ior; default 1)")
+    nonlinear: bool = Field(
+        default=False,
+        description="true: the base-coat interreflections as the physical series rho / (1 - F_dr rho) (saturates colours); "
+        "false (Mitsuba's default): rho / (1 - F_dr), linear in the albedo",
+    )
+
+    @model_validator(mode="after")
+    def _eta(self) -> RoughPlastic:
+        self.eta()
+        return self
+
+    def eta(self) -> float:
+        """coat / exterior index (Mitsuba's default 1.49 / 1.000277 is 1.49 here: the exterior is vacuum)."""
+        if self.ior is None and self.int_ior is None:
+            return 1.49 / (1.0 if self.ext_ior is None else self.ext_ior)
+        return _ior_pair(self.ior, self.int_ior, self.ext_ior)
+
+
+class GltfPbr(ContractModel):
+    type: Literal["gltf_pbr"] = Field(
+        default="gltf_pbr",
+        description="`gltf_pbr`: glTF 2.0's metallic-roughness BRDF (specification appendix B: Schlick Fresnel, F0 = 0.04 "
+        "for dielectrics, GGX with alpha = roughness^2 and the separable Smith G)",
+    )
+    base_color: Albedo = Field(default=(1.0, 1.0, 1.0), description="glTF baseColorFactor (linear RGB)")
+    metallic: float = Field(default=1.0, ge=0.0, le=1.0, description="glTF metallicFactor: 0 dielectric, 1 metal")
+    roughness: float = Field(
+        default=1.0, ge=0.01, le=1.0, description="glTF roughnessFactor r, GGX alpha = r^2 (>= 0.01: no smooth limit here)"
+    )
+
+
+class TwoSided(ContractModel):
+    type: Literal["two_sided"] = Field(default="two_sided", description="`two_sided`: shades its `bsdf`'s back face as the front")
+    bsdf: Annotated[RoughConductor | RoughPlastic | GltfPbr, Field(discriminator="type")] = Field(
+        description="the one-sided material to wrap: rough_conductor, rough_plastic or gltf_pbr"
+    )
+
+
+NEW_TYPES = ("rough_conductor", "rough_dielectric", "thin_dielectric", "rough_plastic", "gltf_pbr", "two_sided")
+"""The microfacet-era types (phase 2): the photon and volume integrators refuse them (scene.py)."""
+
+Material = Annotated[
+    Diffuse
+    | BlinnPhong
+    | Mirror
+    | Conductor
+    | Dielectric
+    | RoughConductor
+    | RoughDielectric
+    | ThinDielectric
+    | RoughPlastic
+    | GltfPbr
+    | TwoSided,
+    Field(discriminator="type"),
+]

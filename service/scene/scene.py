@@ -22,7 +22,7 @@ from .integrator import Integrator, PathIntegrator
 from .json_limits import count_problems, depth_message, json_depth_problem
 from .lights import EnvironmentLight, Light, PointLight
 from .limits import DEFAULT_LIMITS, Limits, limits_of
-from .materials import Diffuse, Material
+from .materials import NEW_TYPES, Diffuse, Material
 from .shapes import Mesh, Shape, Sphere
 from .textures import ImageTexture, Texture
 from .types import ContractModel
@@ -77,11 +77,25 @@ class Scene(ContractModel):
             errors.append((("volume",), "is required with integrator.type volume"))
         if self.volume is not None and self.integrator.type != "volume":
             errors.append((("volume",), f"the {self.integrator.type} integrator does not draw volumes; set integrator.type to volume"))
+        errors += self._unsupported_materials()
         if not self.shapes and not self.lights and self.volume is None:
             errors.append(((), "the scene has no shapes and no lights"))
         if errors:
             raise SceneError([f"{loc[0]}: {msg}" if loc else msg for loc, msg in errors])
         return self
+
+    def _unsupported_materials(self) -> list[tuple[tuple, str]]:
+        """The photon mapper and the volume compositor shade the five classic materials only:
+        a microfacet-era material (materials.NEW_TYPES) in their scene is refused, by its field."""
+        if self.integrator.type == "path":
+            return []
+        where = [(f"materials.{name}", m) for name, m in self.materials.items()]
+        where += [(f"shapes[{i}].material", s.material) for i, s in enumerate(self.shapes) if not isinstance(s.material, str)]
+        return [
+            ((loc,), f"integrator.type {self.integrator.type}: {m.type} is not supported (use integrator.type path)")
+            for loc, m in where
+            if m.type in NEW_TYPES
+        ]
 
     # -- derived facts -------------------------------------------------------------
     def material_of(self, shape_index: int):
