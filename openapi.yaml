@@ -3506,8 +3506,9 @@ components:
             type: array
           - type: 'null'
           default: null
-          description: 'perceptual roughness r in (0, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the tangent). Give
-            this, `alpha` or `alpha_u`/`alpha_v`; none: alpha = 0.1 (Mitsuba''s default)'
+          description: 'perceptual roughness r in [0.01, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the shading frame''s
+            first tangent, which follows the normal, not yet the surface''s uv). Give this, `alpha` or `alpha_u`/`alpha_v`;
+            none: alpha = 0.1 (Mitsuba''s default)'
           title: Roughness
         alpha:
           anyOf:
@@ -3634,8 +3635,9 @@ components:
             type: array
           - type: 'null'
           default: null
-          description: 'perceptual roughness r in (0, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the tangent). Give
-            this, `alpha` or `alpha_u`/`alpha_v`; none: alpha = 0.1 (Mitsuba''s default)'
+          description: 'perceptual roughness r in [0.01, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the shading frame''s
+            first tangent, which follows the normal, not yet the surface''s uv). Give this, `alpha` or `alpha_u`/`alpha_v`;
+            none: alpha = 0.1 (Mitsuba''s default)'
           title: Roughness
         alpha:
           anyOf:
@@ -3741,8 +3743,9 @@ components:
             type: array
           - type: 'null'
           default: null
-          description: 'perceptual roughness r in (0, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the tangent). Give
-            this, `alpha` or `alpha_u`/`alpha_v`; none: alpha = 0.1 (Mitsuba''s default)'
+          description: 'perceptual roughness r in [0.01, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the shading frame''s
+            first tangent, which follows the normal, not yet the surface''s uv). Give this, `alpha` or `alpha_u`/`alpha_v`;
+            none: alpha = 0.1 (Mitsuba''s default)'
           title: Roughness
         alpha:
           anyOf:

@@ -124,7 +124,8 @@ class MicrofacetRoughness(ContractModel):
 
     roughness: float | tuple[float, float] | None = Field(
         default=None,
-        description="perceptual roughness r in (0, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the tangent). "
+        description="perceptual roughness r in [0.01, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the shading frame's "
+        "first tangent, which follows the normal, not yet the surface's uv). "
         "Give this, `alpha` or `alpha_u`/`alpha_v`; none: alpha = 0.1 (Mitsuba's default)",
     )
     alpha: float | None = Field(default=None, ge=ALPHA_MIN, le=1.0, description="the GGX alpha itself (Mitsuba's `alpha`), isotropic")
@@ -135,9 +136,9 @@ class MicrofacetRoughness(ContractModel):
     @classmethod
     def _roughness_range(cls, v):
         for i, r in enumerate((v,) if isinstance(v, float) else (v or ())):
-            where = "" if isinstance(v, float) else f"[{i}]"
+            where = "" if isinstance(v, float) else f"[{i}]: "
             if not r * r >= ALPHA_MIN or r > 1.0:
-                raise ValueError(f"{where}must be in [0.01, 1] (alpha = roughness^2 >= 1e-4); a smooth surface is the smooth material")
+                raise ValueError(f"{where}must be in [0.01, 1] (alpha = roughness^2 >= 1e-4: a smooth surface is the smooth material)")
         return v
 
     @model_validator(mode="after")
