@@ -108,14 +108,14 @@ def mitsuba_scene(bsdf: dict, spp: int) -> dict:
     }
 
 
-def render(name: str, spp: int, variant: str = "scalar_rgb", seed: int = 0):
+def render(name: str, spp: int, variant: str = "scalar_rgb"):
     import mitsuba as mi
     import numpy as np
 
     mi.set_variant(variant)
     scene_ = mi.load_dict(mitsuba_scene(CASES[name][1], spp))
     t0 = time.perf_counter()
-    image = mi.render(scene_, spp=spp, seed=seed)
+    image = mi.render(scene_, spp=spp)  # seed 0
     return np.array(image, dtype=np.float32), time.perf_counter() - t0
 
 
@@ -126,6 +126,7 @@ def write_exr(path: Path, img, note: str) -> None:
     spec.attribute("compression", "zip")
     spec.attribute("clfarm:reference", note)
     out = oiio.ImageOutput.create(str(path))
+    assert out is not None, "OpenImageIO has no EXR writer"
     out.open(str(path), spec)
     out.write_image(img)
     out.close()
