@@ -185,7 +185,7 @@ def test_arguments_are_bound_by_name():
 READ_BACK = r"""
 #define LANES 1
 #include "lights/light.cl"
-// what the kernels read from the records the host wrote: 8 floats per light, 16 per material
+// what the kernels read from the records the host wrote: 8 floats per light, 13 per material
 __kernel void read_back(SCENE_DATA_PARAMS, __global float* lights_out, __global float* materials_out, __global float* env_out) {
     SceneData sd = scene_data(SCENE_DATA_PARAMS_ARGS);
     for (int i = 0; i < sd.n_lights; ++i) {
@@ -196,10 +196,10 @@ __kernel void read_back(SCENE_DATA_PARAMS, __global float* lights_out, __global 
     }
     for (int i = 0; i < sd.n_materials; ++i) {
         const Material m = scene_material(&sd, i);
-        __global float* o = materials_out + 16 * i;
+        __global float* o = materials_out + 13 * i;
         o[0] = (float)m.type; o[1] = (float)m.flags; o[2] = m.p0; o[3] = m.p1;
         o[4] = m.c0.x; o[5] = m.c0.y; o[6] = m.c0.z; o[7] = m.c1.x; o[8] = m.c1.y; o[9] = m.c1.z;
-        o[10] = m.c2.x; o[11] = m.c2.y; o[12] = m.c2.z; o[13] = m.p2; o[14] = m.p3; o[15] = m.p4;
+        o[10] = m.c2.x; o[11] = m.c2.y; o[12] = m.c2.z;
     }
     const float3 env = environment_radiance(&sd);
     env_out[0] = env.x; env_out[1] = env.y; env_out[2] = env.z; env_out[3] = environment_pdf(&sd);
@@ -229,7 +229,7 @@ def _record_scene():
                 {"type": "sphere", "center": [0, 1, 0], "radius": 0.2, "material": {"type": "conductor", "tint": [0.5, 0.6, 0.7]}},
                 {"type": "sphere", "center": [0, 0, 1], "radius": 0.25, "emission": [3, 2, 1], "material": {"type": "mirror"}},
                 {"type": "rectangle", "emission": [6, 5, 4], "emission_two_sided": True, "transform": [{"translate": [0, 2, 0]}]},
-                # the microfacet types, which also fill p2-p4
+                # the microfacet types, which also use c1, c2 and p1
                 {
                     "type": "sphere",
                     "center": [2, 0, 0],
@@ -263,7 +263,7 @@ def _read_back(device, tables: bool, light_dtype: np.dtype):
     sb = SceneBuffers(device, cs)
     prog = device.program(kernels.source_from_text(READ_BACK, "" if tables else "#define SCENE_NO_LANE_TABLES 1\n"))
     n_l, n_m = cs.n_lights, len(cs.materials)
-    outs = [np.zeros(8 * n_l, np.float32), np.zeros(16 * n_m, np.float32), np.zeros(4, np.float32)]
+    outs = [np.zeros(8 * n_l, np.float32), np.zeros(13 * n_m, np.float32), np.zeros(4, np.float32)]
     bufs = [cl.Buffer(device.ctx, cl.mem_flags.WRITE_ONLY, o.nbytes) for o in outs]
     cl.Kernel(prog, "read_back")(device.queue, (1,), None, *sb.kernel_args, *bufs)
     for o, b in zip(outs, bufs, strict=True):
@@ -272,17 +272,17 @@ def _read_back(device, tables: bool, light_dtype: np.dtype):
     lt = cs.lights.reshape(n_l, -1).view(light_dtype)[:, 0]
     want_l = np.column_stack([lt["type"], lt["index"], lt["flags"], lt["pmf"], lt["le"], lt["area"]])
     mt = cs.materials.reshape(n_m, -1).view(np.dtype(materials.MATERIAL.numpy_dtype()))[:, 0]
-    want_m = np.column_stack([mt["type"], mt["flags"], mt["p0"], mt["p1"], mt["c0"], mt["c1"], mt["c2"], mt["p2"], mt["p3"], mt["p4"]])
-    # the readers skip c1 / c2 of types that have none (kept 0), and p2-p4 of the classic types
+    want_m = np.column_stack([mt["type"], mt["flags"], mt["p0"], mt["p1"], mt["c0"], mt["c1"], mt["c2"]])
+    # the readers skip c1 / c2 of types that have none (kept 0); the microfacet types have them
     wide = mt["type"] >= materials.CODES["MAT_ROUGH_CONDUCTOR"]
     no_c12 = ~np.isin(mt["type"], [materials.CODES["MAT_BLINN_PHONG"], materials.CODES["MAT_CONDUCTOR"]]) & ~wide
-    want_m[no_c12, 7:13] = 0.0
-    want_m[~wide, 13:] = 0.0
-    assert (want_m[wide & (mt["type"] != materials.CODES["MAT_THIN_DIELECTRIC"]), 13] > 0).all()  # the GGX ones have a p2
+    want_m[no_c12, 7:] = 0.0
+    rough = np.isin(mt["type"], [materials.CODES[f"MAT_ROUGH_{t}"] for t in ("CONDUCTOR", "DIELECTRIC", "PLASTIC")])
+    assert rough.sum() == 3 and want_m[rough, 10:12].all()  # their c2: scale, alphas, alphas (and F_dr)
     assert n_l == 5 and set(lt["type"].astype(int)) == set(lights.TYPES.values.values())
     assert set(mt["type"].astype(int)) == set(materials.MATERIAL_CODES.values())
     env = lt[lt["type"] == lights.TYPES["LIGHT_ENVIRONMENT"]][0]
-    got = (outs[0].reshape(n_l, 8), outs[1].reshape(n_m, 16), outs[2])
+    got = (outs[0].reshape(n_l, 8), outs[1].reshape(n_m, 13), outs[2])
     want = (want_l, want_m, np.array([*env["le"], env["pmf"] / (4 * np.pi)], np.float32))
     return got, want
 

@@ -8,6 +8,7 @@
   too: a 422 and no job).
 * The worker writes each into kernels/layout/materials.py's record: presets'
   indices, the F82 flag, two_sided's flag, the plastic's F_dr and its linear mode.
+* A microfacet type's p1 is a parameter, never read as a texture index.
 """
 
 from __future__ import annotations
@@ -118,13 +119,13 @@ def test_rough_conductor_records():
     rec = record({"type": "rough_conductor", "material": "Cu", "roughness": [0.5, 0.2], "specular_reflectance": 0.9})
     eta, k = conductor_preset("Cu")
     assert rec[M.word("type")] == layout.CODES["MAT_ROUGH_CONDUCTOR"] and rec[M.word("flags")] == 0  # one-sided, IOR mode
-    assert rec[M.word("p0")] == np.float32(0.25) and rec[M.word("p2")] == np.float32(0.04)  # alpha = roughness^2
+    assert rec[M.word("p0")] == np.float32(0.25) and rec[M.word("p1")] == np.float32(0.04)  # alpha = roughness^2
     np.testing.assert_allclose(rec[M.word("c0") : M.word("c0") + 3], eta, rtol=1e-6)
     np.testing.assert_allclose(rec[M.word("c1") : M.word("c1") + 3], k, rtol=1e-6)
     np.testing.assert_allclose(rec[M.word("c2") : M.word("c2") + 3], 0.9, rtol=1e-6)
     f82 = record({"type": "two_sided", "bsdf": {"type": "rough_conductor", "base_color": [0.9, 0.6, 0.3], "f82_tint": 0.8}})
     assert f82[M.word("flags")] == layout.FLAGS["MAT_FLAG_F82"] | layout.FLAGS["MAT_FLAG_TWO_SIDED"]
-    assert f82[M.word("p0")] == f82[M.word("p2")] == np.float32(0.1)  # Mitsuba's default alpha
+    assert f82[M.word("p0")] == f82[M.word("p1")] == np.float32(0.1)  # Mitsuba's default alpha
     np.testing.assert_allclose(f82[M.word("c0") : M.word("c0") + 3], [0.9, 0.6, 0.3], rtol=1e-6)
     np.testing.assert_allclose(f82[M.word("c1") : M.word("c1") + 3], 0.8, rtol=1e-6)
 
@@ -133,7 +134,7 @@ def test_dielectric_records_are_two_sided_with_the_index_ratio():
     rd = record({"type": "rough_dielectric", "int_ior": 1.6, "ext_ior": 1.25, "alpha_u": 0.1, "alpha_v": 0.3})
     assert rd[M.word("flags")] == layout.FLAGS["MAT_FLAG_TWO_SIDED"]
     assert rd[M.word("p0")] == np.float32(1.28)
-    assert (rd[M.word("p2")], rd[M.word("p3")]) == (np.float32(0.1), np.float32(0.3))
+    assert (rd[M.word("c2")], rd[M.word("c2") + 1]) == (np.float32(0.1), np.float32(0.3))
     td = record({"type": "thin_dielectric", "specular_transmittance": [0.5, 0.6, 0.7]})
     assert td[M.word("type")] == layout.CODES["MAT_THIN_DIELECTRIC"] and td[M.word("p0")] == np.float32(1.5)
     np.testing.assert_allclose(td[M.word("c1") : M.word("c1") + 3], [0.5, 0.6, 0.7], rtol=1e-6)
@@ -144,7 +145,8 @@ def test_rough_plastic_record_sums_the_series_mitsubas_way(nonlinear):
     rho = np.array([0.8, 0.4, 0.1])
     rec = record({"type": "rough_plastic", "diffuse_reflectance": rho.tolist(), "ior": 1.5, "alpha": 0.2, "nonlinear": nonlinear})
     fdr = diffuse_fresnel_reflectance(1 / 1.5)
-    assert rec[M.word("p4")] == pytest.approx(fdr, rel=1e-6) and 0.55 < fdr < 0.65
+    assert rec[M.word("c2") + 2] == pytest.approx(fdr, rel=1e-6) and 0.55 < fdr < 0.65
+    assert (rec[M.word("c2")], rec[M.word("c2") + 1]) == (np.float32(0.2), np.float32(0.2))
     c0 = rec[M.word("c0") : M.word("c0") + 3].astype(np.float64)
     device_sum = c0 / (1 - fdr * c0)  # what rough_plastic.cl computes
     np.testing.assert_allclose(device_sum, rho / (1 - fdr * rho) if nonlinear else rho / (1 - fdr), rtol=1e-5)
@@ -152,5 +154,5 @@ def test_rough_plastic_record_sums_the_series_mitsubas_way(nonlinear):
 
 def test_gltf_record():
     rec = record({"type": "gltf_pbr", "base_color": [0.2, 0.4, 0.6], "metallic": 0.3, "roughness": 0.7})
-    assert (rec[M.word("p0")], rec[M.word("p2")]) == (np.float32(0.3), np.float32(0.7))
+    assert (rec[M.word("p0")], rec[M.word("p1")]) == (np.float32(0.3), np.float32(0.7))
     assert rec[M.word("flags")] == 0

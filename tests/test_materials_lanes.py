@@ -2,7 +2,7 @@
 
 A scene of every new material side by side (and the classic ones between them),
 rendered with the packet traversal on and off, with the lane tables off (the
-gathers of the record's p2-p4 and c1/c2 then come from the same code as past 32
+gathers of c1/c2 then come from the same code as past 32
 materials), without the AVX-512 builtins and with 8 lanes: the same image up to
 float rounding (tests/test_path_packets.py's criterion). A lane's material must
 not leak into its neighbours' BSDF parameters.

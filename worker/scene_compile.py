@@ -158,7 +158,7 @@ def material_record(m) -> np.ndarray:
 def _microfacet_record(m, rec: np.ndarray) -> None:
     """The microfacet-era types' fields (kernels/layout/materials.py's table); one-sided but the dielectrics."""
     if isinstance(m, RoughConductor):
-        rec["p0"], rec["p2"] = m.alphas()
+        rec["p0"], rec["p1"] = m.alphas()
         if m.base_color is not None:
             rec["flags"] = MAT_FLAG_F82
             rec["c0"], rec["c1"] = m.base_color, m.f82_tint
@@ -168,8 +168,8 @@ def _microfacet_record(m, rec: np.ndarray) -> None:
     elif isinstance(m, RoughDielectric):
         rec["flags"] = MAT_FLAG_TWO_SIDED
         rec["p0"] = m.eta()
-        rec["p2"], rec["p3"] = m.alphas()
         rec["c0"], rec["c1"] = m.specular_reflectance, m.specular_transmittance
+        rec["c2"] = (*m.alphas(), 0.0)
     elif isinstance(m, ThinDielectric):
         rec["flags"] = MAT_FLAG_TWO_SIDED
         rec["p0"] = m.eta()
@@ -183,11 +183,10 @@ def _microfacet_record(m, rec: np.ndarray) -> None:
             # rho' with rho' / (1 - F_dr rho') = rho / (1 - F_dr) is rho / (1 - F_dr + F_dr rho)
             rho = rho / (1.0 - fdr + fdr * rho)
         rec["p0"] = eta
-        rec["p2"], rec["p3"] = m.alphas()
-        rec["p4"] = fdr
         rec["c0"], rec["c1"] = tuple(rho), m.specular_reflectance
+        rec["c2"] = (*m.alphas(), fdr)
     else:
-        rec["p0"], rec["p2"] = m.metallic, m.roughness
+        rec["p0"], rec["p1"] = m.metallic, m.roughness
         rec["c0"] = m.base_color
 
 

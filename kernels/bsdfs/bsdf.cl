@@ -11,8 +11,8 @@
 //
 // A material record is four float4 written by worker/scene_compile.py:
 //   m[0] = (type, flags, p0, p1)   flags bit 0: two-sided, bit 1: F82 (rough conductor)
-//   m[1], m[2], m[3] = RGB parameters c0, c1, c2 (see each material's file), whose
-//   fourth words are p2, p3, p4 (the microfacet types: kernels/layout/materials.py)
+//   m[1], m[2], m[3] = RGB parameters c0, c1, c2 (see each material's file; the
+//   microfacet types' parameters: kernels/layout/materials.py)
 //
 // The microfacet types (rough_conductor, rough_dielectric, rough_plastic,
 // gltf_pbr: their own files) use Smith's separable G1(wo) G1(wi), as Mitsuba 3
@@ -33,23 +33,11 @@ typedef struct {
     lv3 c0;    // reflectance / kd / eta / tint
     lv3 c1;    // ks / k
     lv3 c2;    // tint (conductor)
-    lf p2, p3, p4;  // the microfacet types' further scalars (0 elsewhere)
 } Material;
 
-// The microfacet-era types (codes from MAT_ROUGH_CONDUCTOR up) read c1, c2 and p2-p4.
+// The microfacet-era types (codes from MAT_ROUGH_CONDUCTOR up) read c1 and c2, and their p1
+// is a parameter, not a texture index.
 inline li material_is_wide(li type) { return type >= MAT_ROUGH_CONDUCTOR; }
-
-// p2-p4 of the microfacet types, gathered from the record (they have no lane-table rows).
-inline void material_load_wide(__global const float4* mats, li index, Material* m) {
-    m->p2 = m->p3 = m->p4 = LF(0.0f);
-    li wide = material_is_wide(m->type);
-    if (lany(wide)) {
-        li base = MAT_REC_FLOAT4S * (wide ? index : LI(0));
-        m->p2 = wide ? gather_f4(mats, base + MAT_REC_P2 / 4).w : LF(0.0f);
-        m->p3 = wide ? gather_f4(mats, base + MAT_REC_P3 / 4).w : LF(0.0f);
-        m->p4 = wide ? gather_f4(mats, base + MAT_REC_P4 / 4).w : LF(0.0f);
-    }
-}
 
 // The record of material `index` (per lane). c1 and c2 are loaded only where a
 // lane's material uses them (Blinn-Phong, conductor, the microfacet types); elsewhere they are 0.
@@ -67,7 +55,6 @@ inline Material material_load_from(__global const float4* mats, __global const f
             m.c1 = lane_table3(table + (LT_MAT_C1 - LT_MAT) * LANE_TABLE_W, index);
             m.c2 = lane_table3(table + (LT_MAT_C2 - LT_MAT) * LANE_TABLE_W, index);
         }
-        material_load_wide(mats, index, &m);
         return m;
     }
     li base = MAT_REC_FLOAT4S * index;
@@ -82,7 +69,6 @@ inline Material material_load_from(__global const float4* mats, __global const f
         m.c1 = gather_f3(mats, base + MAT_REC_C1 / 4);
         m.c2 = gather_f3(mats, base + MAT_REC_C2 / 4);
     }
-    material_load_wide(mats, index, &m);
     return m;
 }
 
@@ -150,13 +136,13 @@ inline RoughPlastic material_rough_plastic(const Material* m) {
     p.rho = m->c0;
     p.ks = m->c1;
     p.eta = m->p0;
-    p.fdr_int = m->p4;
-    p.ax = m->p2;
-    p.ay = m->p3;
+    p.fdr_int = m->c2.z;
+    p.ax = m->c2.x;
+    p.ay = m->c2.y;
     return p;
 }
 
-inline GltfPbr material_gltf_pbr(const Material* m) { return gltf_pbr_make(m->c0, m->p0, m->p2); }
+inline GltfPbr material_gltf_pbr(const Material* m) { return gltf_pbr_make(m->c0, m->p0, m->p1); }
 
 inline lv3 bsdf_eval(const Material* m, lv3 wo, lv3 wi) {
     lv3 f = v3_splat(LF(0.0f));
@@ -168,10 +154,10 @@ inline lv3 bsdf_eval(const Material* m, lv3 wo, lv3 wi) {
         is = m->type == MAT_ROUGH_CONDUCTOR;
         if (lany(is)) {
             ConductorFresnel fr = material_conductor_fresnel(m);
-            f = v3_sel(is, rough_conductor_eval(wo, wi, m->p0, m->p2, &fr), f);
+            f = v3_sel(is, rough_conductor_eval(wo, wi, m->p0, m->p1, &fr), f);
         }
         is = m->type == MAT_ROUGH_DIELECTRIC;
-        if (lany(is)) f = v3_sel(is, rough_dielectric_eval(wo, wi, m->p2, m->p3, m->p0, m->c0, m->c1), f);
+        if (lany(is)) f = v3_sel(is, rough_dielectric_eval(wo, wi, m->c2.x, m->c2.y, m->p0, m->c0, m->c1), f);
         is = m->type == MAT_ROUGH_PLASTIC;
         if (lany(is)) {
             RoughPlastic p = material_rough_plastic(m);
@@ -194,9 +180,9 @@ inline lf bsdf_pdf(const Material* m, lv3 wo, lv3 wi) {
     if (lany(is)) p = is ? blinn_phong_pdf(m, wo, wi) : p;
     if (lany(material_is_wide(m->type))) {
         is = m->type == MAT_ROUGH_CONDUCTOR;
-        if (lany(is)) p = is ? rough_conductor_pdf(wo, wi, m->p0, m->p2) : p;
+        if (lany(is)) p = is ? rough_conductor_pdf(wo, wi, m->p0, m->p1) : p;
         is = m->type == MAT_ROUGH_DIELECTRIC;
-        if (lany(is)) p = is ? rough_dielectric_pdf(wo, wi, m->p2, m->p3, m->p0) : p;
+        if (lany(is)) p = is ? rough_dielectric_pdf(wo, wi, m->c2.x, m->c2.y, m->p0) : p;
         is = m->type == MAT_ROUGH_PLASTIC;
         if (lany(is)) {
             RoughPlastic rp = material_rough_plastic(m);
@@ -259,14 +245,14 @@ inline li bsdf_sample(const Material* m, lv3 wo, lf u_lobe, lv2 u, lf eta_rel, B
     if (lany(is)) {
         t = *s;
         ConductorFresnel fr = material_conductor_fresnel(m);
-        li o = rough_conductor_sample(wo, u, m->p0, m->p2, &fr, &t);
+        li o = rough_conductor_sample(wo, u, m->p0, m->p1, &fr, &t);
         bsdf_sample_merge(s, &t, is);
         ok = is ? o : ok;
     }
     is = m->type == MAT_ROUGH_DIELECTRIC;
     if (lany(is)) {
         t = *s;
-        li o = rough_dielectric_sample(wo, u_lobe, u, m->p2, m->p3, m->p0, m->c0, m->c1, &t);  // p0: oriented (material_orient)
+        li o = rough_dielectric_sample(wo, u_lobe, u, m->c2.x, m->c2.y, m->p0, m->c0, m->c1, &t);  // p0: oriented (material_orient)
         bsdf_sample_merge(s, &t, is);
         ok = is ? o : ok;
     }

@@ -6,8 +6,7 @@ reads a field for all its lanes with one register permute instead of a gather
 Rows, in order (a field of n components takes n rows): the light record's fields
 (LIGHT_P: triangle p0, point position, sphere centre; LIGHT_E1: triangle p1 - p0,
 sphere radius in the first; LIGHT_E2: p2 - p0; LIGHT_N: the triangle's unit
-normal), the alias table, and the material record's (type, flags, p0, p1, c0, c1, c2); the
-microfacet types' p2-p4 have no rows (the loader gathers them from the record).
+normal), the alias table, and the material record's (type, flags, p0, p1, c0, c1, c2).
 """
 
 from __future__ import annotations

@@ -5,27 +5,27 @@ maps them to these codes (worker/scene_compile.py: material_record) and the
 BSDFs (kernels/bsdfs/bsdf.cl) switch on them.
 
 `MATERIAL`: 64 bytes per material, read as four float4 (material_load_from):
-type code and flags (as floats), two scalar parameters, three RGB triples, and
-three more scalars p2, p3, p4 in the fourth word of each triple's float4.
+type code and flags (as floats), two scalar parameters, three RGB triples.
 Per type: p0 = exponent (blinn_phong) or ior (dielectric); p1 = texture index
 + 1 of the textured field (0: none); c0 = reflectance / kd / eta / tint, c1 =
 ks / k (0 elsewhere; a Blinn-Phong kd texture is clamped to 1 - c1), c2 =
-conductor tint. The microfacet types (codes >= MAT_ROUGH_CONDUCTOR, whose
-p1 is always 0: no textures yet):
+conductor tint. The microfacet types (codes >= MAT_ROUGH_CONDUCTOR: no
+textures yet, so their p1 is a parameter, not a texture index):
 
-  rough_conductor   p0 = alpha_u, p2 = alpha_v; c0 = eta | F0, c1 = k | F82 tint
+  rough_conductor   p0 = alpha_u, p1 = alpha_v; c0 = eta | F0, c1 = k | F82 tint
                     (flags MAT_FLAG_F82: the reflectance-colour mode), c2 = scale
-  rough_dielectric  p0 = eta (interior / exterior), p2 = alpha_u, p3 = alpha_v;
-                    c0 = reflection tint, c1 = transmission tint
+  rough_dielectric  p0 = eta (interior / exterior); c0 = reflection tint,
+                    c1 = transmission tint, c2 = (alpha_u, alpha_v, 0)
   thin_dielectric   p0 = eta; c0 = reflection tint, c1 = transmission tint
-  rough_plastic     p0 = eta, p2 = alpha_u, p3 = alpha_v, p4 = F_dr of the coat
-                    from inside; c0 = the base's albedo as the series sums it
-                    (rho, or rho (1 - F_dr rho) / (1 - F_dr) for the linear mode),
-                    c1 = the coat's specular reflectance
-  gltf_pbr          p0 = metallic, p2 = roughness; c0 = base colour
+  rough_plastic     p0 = eta; c0 = the albedo rho' the device's series
+                    rho' / (1 - F_dr rho') takes (rho; in the linear mode
+                    rho / (1 - F_dr + F_dr rho), so that the sum is rho / (1 - F_dr)),
+                    c1 = the coat's specular reflectance,
+                    c2 = (alpha_u, alpha_v, F_dr of the coat from inside)
+  gltf_pbr          p0 = metallic, p1 = roughness; c0 = base colour
 
-p2-p4 are not in the lane tables (kernels/layout/lanes.py): the loader gathers
-them from the record where a lane has a microfacet type.
+(The record has room in the triples' fourth words, but a Material with more
+fields costs the classic materials' packets registers: 2 % of the Cornell box.)
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ MATERIAL_CODES = {
     "mirror": 2,
     "conductor": 3,
     "dielectric": 4,
-    # the microfacet-era types: every code from MAT_ROUGH_CONDUCTOR up loads p2-p4, c1 and c2
+    # the microfacet-era types: every code from MAT_ROUGH_CONDUCTOR up loads c1 and c2 (p1: a parameter)
     "rough_conductor": 5,
     "rough_dielectric": 6,
     "thin_dielectric": 7,
@@ -57,13 +57,10 @@ MATERIAL = Record(
         Field("type", "float", 0, doc="a MAT_* code"),
         Field("flags", "float", 4, doc="MAT_FLAG_* bits"),
         Field("p0", "float", 8),
-        Field("p1", "float", 12, doc="texture index + 1, or 0"),
+        Field("p1", "float", 12, doc="texture index + 1, or 0; a parameter of the microfacet types"),
         Field("c0", "float", 16, 3),
-        Field("p2", "float", 28, doc="microfacet types: see the module"),
         Field("c1", "float", 32, 3),
-        Field("p3", "float", 44),
         Field("c2", "float", 48, 3),
-        Field("p4", "float", 60),
     ),
     doc="one material",
 )

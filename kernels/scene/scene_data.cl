@@ -187,7 +187,7 @@ inline lf cone_footprint(lf width, lv3 d, lv3 ng) {
 // packets pay one test.
 inline void material_apply_texture(const SceneData* sd, Material* m, const Surface* s, lf cone_width, lv3 d) {
     const li tex = lf_to_li(m->p1) - 1;
-    const li has = tex >= 0;
+    const li has = (tex >= 0) & (m->type < MAT_ROUGH_CONDUCTOR);  // the microfacet types' p1 is a parameter
     if (lany(has)) {
         const lf footprint = cone_footprint(cone_width, d, s->ng);
         lv3 c = texture_eval(sd->texels, sd->tex_info, sd->tex_levels, has ? tex : LI(0), s->uv, footprint * s->uvd);
