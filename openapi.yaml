@@ -2069,7 +2069,13 @@ components:
                 conductor: '#/components/schemas/Conductor'
                 dielectric: '#/components/schemas/Dielectric'
                 diffuse: '#/components/schemas/Diffuse'
+                gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                rough_conductor: '#/components/schemas/RoughConductor'
+                rough_dielectric: '#/components/schemas/RoughDielectric'
+                rough_plastic: '#/components/schemas/RoughPlastic'
+                thin_dielectric: '#/components/schemas/ThinDielectric'
+                two_sided: '#/components/schemas/TwoSided'
               propertyName: type
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
@@ -2077,6 +2083,12 @@ components:
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
+            - $ref: '#/components/schemas/RoughConductor'
+            - $ref: '#/components/schemas/RoughDielectric'
+            - $ref: '#/components/schemas/ThinDielectric'
+            - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/GltfPbr'
+            - $ref: '#/components/schemas/TwoSided'
           title: Material
         emission:
           anyOf:
@@ -2232,7 +2244,13 @@ components:
                 conductor: '#/components/schemas/Conductor'
                 dielectric: '#/components/schemas/Dielectric'
                 diffuse: '#/components/schemas/Diffuse'
+                gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                rough_conductor: '#/components/schemas/RoughConductor'
+                rough_dielectric: '#/components/schemas/RoughDielectric'
+                rough_plastic: '#/components/schemas/RoughPlastic'
+                thin_dielectric: '#/components/schemas/ThinDielectric'
+                two_sided: '#/components/schemas/TwoSided'
               propertyName: type
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
@@ -2240,6 +2258,12 @@ components:
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
+            - $ref: '#/components/schemas/RoughConductor'
+            - $ref: '#/components/schemas/RoughDielectric'
+            - $ref: '#/components/schemas/ThinDielectric'
+            - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/GltfPbr'
+            - $ref: '#/components/schemas/TwoSided'
           title: Material
         emission:
           anyOf:
@@ -2538,7 +2562,13 @@ components:
                 conductor: '#/components/schemas/Conductor'
                 dielectric: '#/components/schemas/Dielectric'
                 diffuse: '#/components/schemas/Diffuse'
+                gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                rough_conductor: '#/components/schemas/RoughConductor'
+                rough_dielectric: '#/components/schemas/RoughDielectric'
+                rough_plastic: '#/components/schemas/RoughPlastic'
+                thin_dielectric: '#/components/schemas/ThinDielectric'
+                two_sided: '#/components/schemas/TwoSided'
               propertyName: type
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
@@ -2546,6 +2576,12 @@ components:
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
+            - $ref: '#/components/schemas/RoughConductor'
+            - $ref: '#/components/schemas/RoughDielectric'
+            - $ref: '#/components/schemas/ThinDielectric'
+            - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/GltfPbr'
+            - $ref: '#/components/schemas/TwoSided'
           title: Material
         emission:
           anyOf:
@@ -3096,7 +3132,13 @@ components:
                 conductor: '#/components/schemas/Conductor'
                 dielectric: '#/components/schemas/Dielectric'
                 diffuse: '#/components/schemas/Diffuse'
+                gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                rough_conductor: '#/components/schemas/RoughConductor'
+                rough_dielectric: '#/components/schemas/RoughDielectric'
+                rough_plastic: '#/components/schemas/RoughPlastic'
+                thin_dielectric: '#/components/schemas/ThinDielectric'
+                two_sided: '#/components/schemas/TwoSided'
               propertyName: type
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
@@ -3104,6 +3146,12 @@ components:
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
+            - $ref: '#/components/schemas/RoughConductor'
+            - $ref: '#/components/schemas/RoughDielectric'
+            - $ref: '#/components/schemas/ThinDielectric'
+            - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/GltfPbr'
+            - $ref: '#/components/schemas/TwoSided'
           title: Material
         emission:
           anyOf:
@@ -3648,6 +3696,63 @@ components:
           type: number
       title: GaussianFilter
       type: object
+    GltfPbr:
+      additionalProperties: false
+      properties:
+        type:
+          const: gltf_pbr
+          default: gltf_pbr
+          description: '`gltf_pbr`: glTF 2.0''s metallic-roughness BRDF (specification appendix B: Schlick Fresnel, F0 = 0.04
+            for dielectrics, GGX with alpha = roughness^2 and the separable Smith G)'
+          title: Type
+          type: string
+        base_color:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - maximum: 1
+            minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+            required:
+            - spectrum
+            type: object
+          default:
+          - 1.0
+          - 1.0
+          - 1.0
+          description: glTF baseColorFactor (linear RGB)
+          title: Base Color
+        metallic:
+          default: 1.0
+          description: 'glTF metallicFactor: 0 dielectric, 1 metal'
+          maximum: 1.0
+          minimum: 0.0
+          title: Metallic
+          type: number
+        roughness:
+          default: 1.0
+          description: 'glTF roughnessFactor r, GGX alpha = r^2 (>= 0.01: no smooth limit here)'
+          maximum: 1.0
+          minimum: 0.01
+          title: Roughness
+          type: number
+      title: GltfPbr
+      type: object
     ImageTexture:
       additionalProperties: false
       properties:
@@ -3807,7 +3912,13 @@ components:
                 conductor: '#/components/schemas/Conductor'
                 dielectric: '#/components/schemas/Dielectric'
                 diffuse: '#/components/schemas/Diffuse'
+                gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                rough_conductor: '#/components/schemas/RoughConductor'
+                rough_dielectric: '#/components/schemas/RoughDielectric'
+                rough_plastic: '#/components/schemas/RoughPlastic'
+                thin_dielectric: '#/components/schemas/ThinDielectric'
+                two_sided: '#/components/schemas/TwoSided'
               propertyName: type
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
@@ -3815,6 +3926,12 @@ components:
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
+            - $ref: '#/components/schemas/RoughConductor'
+            - $ref: '#/components/schemas/RoughDielectric'
+            - $ref: '#/components/schemas/ThinDielectric'
+            - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/GltfPbr'
+            - $ref: '#/components/schemas/TwoSided'
           title: Material
         emission:
           anyOf:
@@ -4340,7 +4457,13 @@ components:
                 conductor: '#/components/schemas/Conductor'
                 dielectric: '#/components/schemas/Dielectric'
                 diffuse: '#/components/schemas/Diffuse'
+                gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                rough_conductor: '#/components/schemas/RoughConductor'
+                rough_dielectric: '#/components/schemas/RoughDielectric'
+                rough_plastic: '#/components/schemas/RoughPlastic'
+                thin_dielectric: '#/components/schemas/ThinDielectric'
+                two_sided: '#/components/schemas/TwoSided'
               propertyName: type
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
@@ -4348,6 +4471,12 @@ components:
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
+            - $ref: '#/components/schemas/RoughConductor'
+            - $ref: '#/components/schemas/RoughDielectric'
+            - $ref: '#/components/schemas/ThinDielectric'
+            - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/GltfPbr'
+            - $ref: '#/components/schemas/TwoSided'
           title: Material
         emission:
           anyOf:
@@ -4483,7 +4612,13 @@ components:
                 conductor: '#/components/schemas/Conductor'
                 dielectric: '#/components/schemas/Dielectric'
                 diffuse: '#/components/schemas/Diffuse'
+                gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                rough_conductor: '#/components/schemas/RoughConductor'
+                rough_dielectric: '#/components/schemas/RoughDielectric'
+                rough_plastic: '#/components/schemas/RoughPlastic'
+                thin_dielectric: '#/components/schemas/ThinDielectric'
+                two_sided: '#/components/schemas/TwoSided'
               propertyName: type
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
@@ -4491,6 +4626,12 @@ components:
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
+            - $ref: '#/components/schemas/RoughConductor'
+            - $ref: '#/components/schemas/RoughDielectric'
+            - $ref: '#/components/schemas/ThinDielectric'
+            - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/GltfPbr'
+            - $ref: '#/components/schemas/TwoSided'
           title: Material
         emission:
           anyOf:
@@ -4608,6 +4749,475 @@ components:
       - rotate_z
       title: RotateZ
       type: object
+    RoughConductor:
+      additionalProperties: false
+      properties:
+        roughness:
+          anyOf:
+          - type: number
+          - maxItems: 2
+            minItems: 2
+            prefixItems:
+            - type: number
+            - type: number
+            type: array
+          - type: 'null'
+          default: null
+          description: 'perceptual roughness r in [0.01, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the shading frame''s
+            first tangent, which follows the normal, not yet the surface''s uv). Give this, `alpha` or `alpha_u`/`alpha_v`;
+            none: alpha = 0.1 (Mitsuba''s default)'
+          title: Roughness
+        alpha:
+          anyOf:
+          - maximum: 1.0
+            minimum: 0.0001
+            type: number
+          - type: 'null'
+          default: null
+          description: the GGX alpha itself (Mitsuba's `alpha`), isotropic
+          title: Alpha
+        alpha_u:
+          anyOf:
+          - maximum: 1.0
+            minimum: 0.0001
+            type: number
+          - type: 'null'
+          default: null
+          description: GGX alpha along the tangent (with `alpha_v`)
+          title: Alpha U
+        alpha_v:
+          anyOf:
+          - maximum: 1.0
+            minimum: 0.0001
+            type: number
+          - type: 'null'
+          default: null
+          description: GGX alpha along the bitangent (with `alpha_u`)
+          title: Alpha V
+        type:
+          const: rough_conductor
+          default: rough_conductor
+          description: '`rough_conductor`: a GGX microfacet metal (Mitsuba''s roughconductor)'
+          title: Type
+          type: string
+        material:
+          anyOf:
+          - type: string
+          - type: 'null'
+          default: null
+          description: 'a named metal''s complex index (Mitsuba 3''s presets: Au, Ag, Cu, Al, Cr, ...); the default is Au'
+          title: Material
+        eta:
+          anyOf:
+          - maxItems: 3
+            minItems: 3
+            prefixItems:
+            - type: number
+            - type: number
+            - type: number
+            type: array
+          - type: 'null'
+          default: null
+          description: real part of the complex index per RGB channel (with `k`), instead of `material`
+          title: Eta
+        k:
+          anyOf:
+          - maxItems: 3
+            minItems: 3
+            prefixItems:
+            - type: number
+            - type: number
+            - type: number
+            type: array
+          - type: 'null'
+          default: null
+          description: imaginary part (absorption) of the complex index per RGB channel (with `eta`)
+          title: K
+        base_color:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - maximum: 1
+            minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+            required:
+            - spectrum
+            type: object
+          - type: 'null'
+          default: null
+          description: 'instead of an index: the reflectance at normal incidence F0, with the F82-tint Fresnel F(mu) = Schlick(F0,
+            mu) - a mu (1 - mu)^6 (Hoffman 2023, OpenPBR''s metal)'
+          title: Base Color
+        f82_tint:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - maximum: 1
+            minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+            required:
+            - spectrum
+            type: object
+          default:
+          - 1.0
+          - 1.0
+          - 1.0
+          description: 'with `base_color`: the reflectance at mu = 1/7 (about 82 degrees) relative to Schlick''s; 1 is plain
+            Schlick'
+          title: F82 Tint
+        specular_reflectance:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - maximum: 1
+            minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+            required:
+            - spectrum
+            type: object
+          default:
+          - 1.0
+          - 1.0
+          - 1.0
+          description: linear-RGB factor on the Fresnel reflectance
+          title: Specular Reflectance
+      title: RoughConductor
+      type: object
+    RoughDielectric:
+      additionalProperties: false
+      properties:
+        roughness:
+          anyOf:
+          - type: number
+          - maxItems: 2
+            minItems: 2
+            prefixItems:
+            - type: number
+            - type: number
+            type: array
+          - type: 'null'
+          default: null
+          description: 'perceptual roughness r in [0.01, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the shading frame''s
+            first tangent, which follows the normal, not yet the surface''s uv). Give this, `alpha` or `alpha_u`/`alpha_v`;
+            none: alpha = 0.1 (Mitsuba''s default)'
+          title: Roughness
+        alpha:
+          anyOf:
+          - maximum: 1.0
+            minimum: 0.0001
+            type: number
+          - type: 'null'
+          default: null
+          description: the GGX alpha itself (Mitsuba's `alpha`), isotropic
+          title: Alpha
+        alpha_u:
+          anyOf:
+          - maximum: 1.0
+            minimum: 0.0001
+            type: number
+          - type: 'null'
+          default: null
+          description: GGX alpha along the tangent (with `alpha_v`)
+          title: Alpha U
+        alpha_v:
+          anyOf:
+          - maximum: 1.0
+            minimum: 0.0001
+            type: number
+          - type: 'null'
+          default: null
+          description: GGX alpha along the bitangent (with `alpha_u`)
+          title: Alpha V
+        type:
+          const: rough_dielectric
+          default: rough_dielectric
+          description: '`rough_dielectric`: GGX-rough glass, reflection and refraction (Walter et al. 2007)'
+          title: Type
+          type: string
+        ior:
+          anyOf:
+          - exclusiveMinimum: 1.0
+            maximum: 10.0
+            type: number
+          - type: 'null'
+          default: null
+          description: interior index of refraction, exterior 1 (default 1.5)
+          title: Ior
+        int_ior:
+          anyOf:
+          - maximum: 10.0
+            minimum: 1.0
+            type: number
+          - type: 'null'
+          default: null
+          description: interior index (Mitsuba's int_ior), instead of `ior`
+          title: Int Ior
+        ext_ior:
+          anyOf:
+          - maximum: 10.0
+            minimum: 1.0
+            type: number
+          - type: 'null'
+          default: null
+          description: exterior index (Mitsuba's ext_ior; default 1)
+          title: Ext Ior
+        specular_reflectance:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - maximum: 1
+            minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+            required:
+            - spectrum
+            type: object
+          default:
+          - 1.0
+          - 1.0
+          - 1.0
+          description: linear-RGB factor on the reflected light
+          title: Specular Reflectance
+        specular_transmittance:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - maximum: 1
+            minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+            required:
+            - spectrum
+            type: object
+          default:
+          - 1.0
+          - 1.0
+          - 1.0
+          description: linear-RGB factor on the refracted light
+          title: Specular Transmittance
+      title: RoughDielectric
+      type: object
+    RoughPlastic:
+      additionalProperties: false
+      properties:
+        roughness:
+          anyOf:
+          - type: number
+          - maxItems: 2
+            minItems: 2
+            prefixItems:
+            - type: number
+            - type: number
+            type: array
+          - type: 'null'
+          default: null
+          description: 'perceptual roughness r in [0.01, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the shading frame''s
+            first tangent, which follows the normal, not yet the surface''s uv). Give this, `alpha` or `alpha_u`/`alpha_v`;
+            none: alpha = 0.1 (Mitsuba''s default)'
+          title: Roughness
+        alpha:
+          anyOf:
+          - maximum: 1.0
+            minimum: 0.0001
+            type: number
+          - type: 'null'
+          default: null
+          description: the GGX alpha itself (Mitsuba's `alpha`), isotropic
+          title: Alpha
+        alpha_u:
+          anyOf:
+          - maximum: 1.0
+            minimum: 0.0001
+            type: number
+          - type: 'null'
+          default: null
+          description: GGX alpha along the tangent (with `alpha_v`)
+          title: Alpha U
+        alpha_v:
+          anyOf:
+          - maximum: 1.0
+            minimum: 0.0001
+            type: number
+          - type: 'null'
+          default: null
+          description: GGX alpha along the bitangent (with `alpha_u`)
+          title: Alpha V
+        type:
+          const: rough_plastic
+          default: rough_plastic
+          description: '`rough_plastic`: a Lambertian base under a GGX-rough dielectric coat'
+          title: Type
+          type: string
+        diffuse_reflectance:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - maximum: 1
+            minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+            required:
+            - spectrum
+            type: object
+          default:
+          - 0.5
+          - 0.5
+          - 0.5
+          description: linear-RGB albedo of the base
+          title: Diffuse Reflectance
+        specular_reflectance:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - maximum: 1
+            minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+            required:
+            - spectrum
+            type: object
+          default:
+          - 1.0
+          - 1.0
+          - 1.0
+          description: linear-RGB factor on the coat's reflection
+          title: Specular Reflectance
+        ior:
+          anyOf:
+          - exclusiveMinimum: 1.0
+            maximum: 10.0
+            type: number
+          - type: 'null'
+          default: null
+          description: the coat's index of refraction, exterior 1 (default 1.49)
+          title: Ior
+        int_ior:
+          anyOf:
+          - maximum: 10.0
+            minimum: 1.0
+            type: number
+          - type: 'null'
+          default: null
+          description: the coat's index (Mitsuba's int_ior), instead of `ior`
+          title: Int Ior
+        ext_ior:
+          anyOf:
+          - maximum: 10.0
+            minimum: 1.0
+            type: number
+          - type: 'null'
+          default: null
+          description: the exterior index (Mitsuba's ext_ior; default 1)
+          title: Ext Ior
+        nonlinear:
+          default: false
+          description: 'true: the base-coat interreflections as the physical series rho / (1 - F_dr rho) (saturates colours);
+            false (Mitsuba''s default): rho / (1 - F_dr), linear in the albedo'
+          title: Nonlinear
+          type: boolean
+      title: RoughPlastic
+      type: object
     Scale:
       additionalProperties: false
       properties:
@@ -4667,7 +5277,13 @@ components:
                 conductor: '#/components/schemas/Conductor'
                 dielectric: '#/components/schemas/Dielectric'
                 diffuse: '#/components/schemas/Diffuse'
+                gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                rough_conductor: '#/components/schemas/RoughConductor'
+                rough_dielectric: '#/components/schemas/RoughDielectric'
+                rough_plastic: '#/components/schemas/RoughPlastic'
+                thin_dielectric: '#/components/schemas/ThinDielectric'
+                two_sided: '#/components/schemas/TwoSided'
               propertyName: type
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
@@ -4675,6 +5291,12 @@ components:
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
+            - $ref: '#/components/schemas/RoughConductor'
+            - $ref: '#/components/schemas/RoughDielectric'
+            - $ref: '#/components/schemas/ThinDielectric'
+            - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/GltfPbr'
+            - $ref: '#/components/schemas/TwoSided'
           title: Material
         emission:
           anyOf:
@@ -4917,7 +5539,13 @@ components:
                 conductor: '#/components/schemas/Conductor'
                 dielectric: '#/components/schemas/Dielectric'
                 diffuse: '#/components/schemas/Diffuse'
+                gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                rough_conductor: '#/components/schemas/RoughConductor'
+                rough_dielectric: '#/components/schemas/RoughDielectric'
+                rough_plastic: '#/components/schemas/RoughPlastic'
+                thin_dielectric: '#/components/schemas/ThinDielectric'
+                two_sided: '#/components/schemas/TwoSided'
               propertyName: type
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
@@ -4925,6 +5553,12 @@ components:
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
+            - $ref: '#/components/schemas/RoughConductor'
+            - $ref: '#/components/schemas/RoughDielectric'
+            - $ref: '#/components/schemas/ThinDielectric'
+            - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/GltfPbr'
+            - $ref: '#/components/schemas/TwoSided'
           title: Material
         emission:
           anyOf:
@@ -5023,6 +5657,106 @@ components:
       required:
       - points
       title: Terrain
+      type: object
+    ThinDielectric:
+      additionalProperties: false
+      properties:
+        type:
+          const: thin_dielectric
+          default: thin_dielectric
+          description: '`thin_dielectric`: a smooth pane of negligible thickness (a window); reflects or passes straight through'
+          title: Type
+          type: string
+        ior:
+          anyOf:
+          - exclusiveMinimum: 1.0
+            maximum: 10.0
+            type: number
+          - type: 'null'
+          default: null
+          description: the pane's index of refraction, exterior 1 (default 1.5)
+          title: Ior
+        int_ior:
+          anyOf:
+          - maximum: 10.0
+            minimum: 1.0
+            type: number
+          - type: 'null'
+          default: null
+          description: the pane's index (Mitsuba's int_ior), instead of `ior`
+          title: Int Ior
+        ext_ior:
+          anyOf:
+          - maximum: 10.0
+            minimum: 1.0
+            type: number
+          - type: 'null'
+          default: null
+          description: the surrounding index (Mitsuba's ext_ior; default 1)
+          title: Ext Ior
+        specular_reflectance:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - maximum: 1
+            minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+            required:
+            - spectrum
+            type: object
+          default:
+          - 1.0
+          - 1.0
+          - 1.0
+          description: linear-RGB factor on the reflected light
+          title: Specular Reflectance
+        specular_transmittance:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - maximum: 1
+            minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+            required:
+            - spectrum
+            type: object
+          default:
+          - 1.0
+          - 1.0
+          - 1.0
+          description: linear-RGB factor on the transmitted light
+          title: Specular Transmittance
+      title: ThinDielectric
       type: object
     Track:
       additionalProperties: false
@@ -5163,6 +5897,32 @@ components:
       required:
       - translate
       title: Translate
+      type: object
+    TwoSided:
+      additionalProperties: false
+      properties:
+        type:
+          const: two_sided
+          default: two_sided
+          description: '`two_sided`: shades its `bsdf`''s back face as the front'
+          title: Type
+          type: string
+        bsdf:
+          description: 'the one-sided material to wrap: rough_conductor, rough_plastic or gltf_pbr'
+          discriminator:
+            mapping:
+              gltf_pbr: '#/components/schemas/GltfPbr'
+              rough_conductor: '#/components/schemas/RoughConductor'
+              rough_plastic: '#/components/schemas/RoughPlastic'
+            propertyName: type
+          oneOf:
+          - $ref: '#/components/schemas/RoughConductor'
+          - $ref: '#/components/schemas/RoughPlastic'
+          - $ref: '#/components/schemas/GltfPbr'
+          title: Bsdf
+      required:
+      - bsdf
+      title: TwoSided
       type: object
     Volume:
       additionalProperties: false
@@ -5390,7 +6150,13 @@ components:
                 conductor: '#/components/schemas/Conductor'
                 dielectric: '#/components/schemas/Dielectric'
                 diffuse: '#/components/schemas/Diffuse'
+                gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                rough_conductor: '#/components/schemas/RoughConductor'
+                rough_dielectric: '#/components/schemas/RoughDielectric'
+                rough_plastic: '#/components/schemas/RoughPlastic'
+                thin_dielectric: '#/components/schemas/ThinDielectric'
+                two_sided: '#/components/schemas/TwoSided'
               propertyName: type
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
@@ -5398,6 +6164,12 @@ components:
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
+            - $ref: '#/components/schemas/RoughConductor'
+            - $ref: '#/components/schemas/RoughDielectric'
+            - $ref: '#/components/schemas/ThinDielectric'
+            - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/GltfPbr'
+            - $ref: '#/components/schemas/TwoSided'
           description: named materials that shapes refer to by name; `default`, unless defined here, is a diffuse of reflectance
             0.5
           title: Materials

@@ -151,8 +151,9 @@ def test_every_contract_material_has_one_device_code():
     from service.scene.materials import Material
 
     types = {get_args(m.model_fields["type"].annotation)[0] for m in get_args(get_args(Material)[0])}
-    assert types == set(materials.MATERIAL_CODES)
-    assert len(set(materials.MATERIAL_CODES.values())) == len(types)
+    # two_sided is a wrapper, no BSDF: its record is its bsdf's with MAT_FLAG_TWO_SIDED set
+    assert types - {"two_sided"} == set(materials.MATERIAL_CODES)
+    assert len(set(materials.MATERIAL_CODES.values())) == len(types) - 1
 
 
 def test_the_contract_holds_no_device_codes():
@@ -229,6 +230,22 @@ def _record_scene():
                 {"type": "sphere", "center": [0, 1, 0], "radius": 0.2, "material": {"type": "conductor", "tint": [0.5, 0.6, 0.7]}},
                 {"type": "sphere", "center": [0, 0, 1], "radius": 0.25, "emission": [3, 2, 1], "material": {"type": "mirror"}},
                 {"type": "rectangle", "emission": [6, 5, 4], "emission_two_sided": True, "transform": [{"translate": [0, 2, 0]}]},
+                # the microfacet types, which also use c1, c2 and p1
+                {
+                    "type": "sphere",
+                    "center": [2, 0, 0],
+                    "radius": 0.2,
+                    "material": {"type": "rough_conductor", "alpha_u": 0.1, "alpha_v": 0.3},
+                },
+                {
+                    "type": "sphere",
+                    "center": [3, 0, 0],
+                    "radius": 0.2,
+                    "material": {"type": "rough_dielectric", "ior": 1.4, "roughness": 0.5},
+                },
+                {"type": "sphere", "center": [4, 0, 0], "radius": 0.2, "material": {"type": "thin_dielectric", "ior": 1.6}},
+                {"type": "sphere", "center": [5, 0, 0], "radius": 0.2, "material": {"type": "rough_plastic", "diffuse_reflectance": 0.3}},
+                {"type": "sphere", "center": [6, 0, 0], "radius": 0.2, "material": {"type": "gltf_pbr", "metallic": 0.3, "roughness": 0.6}},
             ],
             lights=[
                 {"type": "point", "position": [1, 1, 2], "intensity": 2.0},
@@ -262,9 +279,12 @@ def _read_back(device, tables: bool, light_dtype: np.dtype):
     want_l = np.column_stack([lt["type"], lt["index"], lt["flags"], lt["pmf"], lt["le"], lt["area"]])
     mt = cs.materials.reshape(n_m, -1).view(np.dtype(materials.MATERIAL.numpy_dtype()))[:, 0]
     want_m = np.column_stack([mt["type"], mt["flags"], mt["p0"], mt["p1"], mt["c0"], mt["c1"], mt["c2"]])
-    # the readers skip c1 / c2 of types that have none (kept 0)
-    no_c12 = ~np.isin(mt["type"], [materials.CODES["MAT_BLINN_PHONG"], materials.CODES["MAT_CONDUCTOR"]])
+    # the readers skip c1 / c2 of types that have none (kept 0); the microfacet types have them
+    wide = mt["type"] >= materials.CODES["MAT_ROUGH_CONDUCTOR"]
+    no_c12 = ~np.isin(mt["type"], [materials.CODES["MAT_BLINN_PHONG"], materials.CODES["MAT_CONDUCTOR"]]) & ~wide
     want_m[no_c12, 7:] = 0.0
+    rough = np.isin(mt["type"], [materials.CODES[f"MAT_ROUGH_{t}"] for t in ("CONDUCTOR", "DIELECTRIC", "PLASTIC")])
+    assert rough.sum() == 3 and want_m[rough, 10:12].all()  # their c2: scale, alphas, alphas (and F_dr)
     assert n_l == 7 and set(lt["type"].astype(int)) == set(lights.TYPES.values.values())
     assert set(mt["type"].astype(int)) == set(materials.MATERIAL_CODES.values())
     env = lt[lt["type"] == lights.TYPES["LIGHT_ENVIRONMENT"]][0]

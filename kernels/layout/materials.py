@@ -9,17 +9,45 @@ type code and flags (as floats), two scalar parameters, three RGB triples.
 Per type: p0 = exponent (blinn_phong) or ior (dielectric); p1 = texture index
 + 1 of the textured field (0: none); c0 = reflectance / kd / eta / tint, c1 =
 ks / k (0 elsewhere; a Blinn-Phong kd texture is clamped to 1 - c1), c2 =
-conductor tint.
+conductor tint. The microfacet types (codes >= MAT_ROUGH_CONDUCTOR: no
+textures yet, so their p1 is a parameter, not a texture index):
+
+  rough_conductor   p0 = alpha_u, p1 = alpha_v; c0 = eta | F0, c1 = k | F82 tint
+                    (flags MAT_FLAG_F82: the reflectance-colour mode), c2 = scale
+  rough_dielectric  p0 = eta (interior / exterior); c0 = reflection tint,
+                    c1 = transmission tint, c2 = (alpha_u, alpha_v, 0)
+  thin_dielectric   p0 = eta; c0 = reflection tint, c1 = transmission tint
+  rough_plastic     p0 = eta; c0 = the albedo rho' the device's series
+                    rho' / (1 - F_dr rho') takes (rho; in the linear mode
+                    rho / (1 - F_dr + F_dr rho), so that the sum is rho / (1 - F_dr)),
+                    c1 = the coat's specular reflectance,
+                    c2 = (alpha_u, alpha_v, F_dr of the coat from inside)
+  gltf_pbr          p0 = metallic, p1 = roughness; c0 = base colour
+
+(The record has room in the triples' fourth words, but a Material with more
+fields costs the classic materials' packets registers: 2 % of the Cornell box.)
 """
 
 from __future__ import annotations
 
 from .records import Constants, Field, Record
 
-MATERIAL_CODES = {"diffuse": 0, "blinn_phong": 1, "mirror": 2, "conductor": 3, "dielectric": 4}
+MATERIAL_CODES = {
+    "diffuse": 0,
+    "blinn_phong": 1,
+    "mirror": 2,
+    "conductor": 3,
+    "dielectric": 4,
+    # the microfacet-era types: every code from MAT_ROUGH_CONDUCTOR up loads c1 and c2 (p1: a parameter)
+    "rough_conductor": 5,
+    "rough_dielectric": 6,
+    "thin_dielectric": 7,
+    "rough_plastic": 8,
+    "gltf_pbr": 9,
+}
 
 CODES = Constants({f"MAT_{t.upper()}": c for t, c in MATERIAL_CODES.items()}, "material type codes")
-FLAGS = Constants({"MAT_FLAG_TWO_SIDED": 1}, "material flags")
+FLAGS = Constants({"MAT_FLAG_TWO_SIDED": 1, "MAT_FLAG_F82": 2}, "material flags")
 
 MATERIAL = Record(
     "MaterialRecord",
@@ -29,7 +57,7 @@ MATERIAL = Record(
         Field("type", "float", 0, doc="a MAT_* code"),
         Field("flags", "float", 4, doc="MAT_FLAG_* bits"),
         Field("p0", "float", 8),
-        Field("p1", "float", 12, doc="texture index + 1, or 0"),
+        Field("p1", "float", 12, doc="texture index + 1, or 0; a parameter of the microfacet types"),
         Field("c0", "float", 16, 3),
         Field("c1", "float", 32, 3),
         Field("c2", "float", 48, 3),
