@@ -9,7 +9,8 @@ setup(
             sources=["worker/bvh/_build.c"],
             # generated from kernels/layout/bvh.py (python -m kernels.layout), committed
             depends=["worker/bvh/bvh_layout.h"],
-            extra_compile_args=["-O3", "-std=c99", "-fno-math-errno"],
+            extra_compile_args=["-O3", "-std=c99", "-fno-math-errno", "-pthread"],
+            extra_link_args=["-pthread"],  # the builder's threads (worker/bvh/_build.c)
         )
     ]
 )

@@ -306,3 +306,24 @@ def test_kernel_args_match_geometry_params(dev):
     assert [type(a) for a in args] == [cl.Buffer, cl.Buffer, np.int32, np.int32, np.int32]
     src = kernels.source("geometry/scene_intersect.cl")
     assert "__global const float* restrict geom_nodes" in src and "int geom_n_spheres" in src
+
+
+def test_parallel_build_is_bit_identical_to_one_thread():
+    """The threads build the top levels' bins over slices and the subtrees in parallel:
+    the buffers (and statistics) must not depend on the thread count. Big enough that
+    both parallel phases run (nodes of >= 65536 refs bin over slices); with spheres
+    and parallelogram pairs so that both trees and both leaf kinds are built."""
+    rng = np.random.default_rng(31)
+    tris, sph = random_scene(rng, 300_000, 140_000)
+    tris[:1000] = tris[:1]  # a pile of coincident triangles: forced median splits
+    pairs = rng.permutation(len(tris))[:40_000].reshape(-1, 2).astype(np.int32)
+    one = build_bvh(tris, sph, pairs=pairs, threads=1)
+    assert one.stats["forced_median_splits"] > 0 and one.stats["parallelograms"] == len(pairs)
+    for threads in (2, 3, 8):
+        many = build_bvh(tris, sph, pairs=pairs, threads=threads)
+        assert many.root == one.root
+        assert many.nodes.tobytes() == one.nodes.tobytes()
+        assert many.prims.tobytes() == one.prims.tobytes()
+        assert many.stats == one.stats
+    with pytest.raises(ValueError, match="threads"):
+        build_bvh(tris[:10], threads=0)

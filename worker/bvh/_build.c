@@ -6,7 +6,7 @@
  * float32 buffers the device traverses (kernels/geometry/bvh_layout.cl
  * documents the layout; keep both in sync).
  *
- *   build(triangles, spheres, packet_width, max_leaf, bins, max_depth, packet_cost, pairs=None, small_tree=0)
+ *   build(triangles, spheres, packet_width, max_leaf, bins, max_depth, packet_cost, pairs=None, small_tree=0, threads=1)
  *     triangles: buffer of float32, n*9 values (v0 v1 v2 per triangle)
  *     spheres:   buffer of float32, m*4 values (cx cy cz r per sphere)
  *     pairs:     buffer of int32, k*2 values: triangles (a, b) that form one
@@ -17,14 +17,17 @@
  *                both is split by kind).
  *     small_tree: a tree of at most this many primitives may be a single leaf (max_leaf
  *                is raised to its size; the SAH still decides)
+ *     threads:   build on this many threads (the tree is the same whatever the count)
  *   returns a dict: nodes (bytearray, float32), prims (bytearray, float32),
  *     root (int), and statistics.
  *
- * Single-threaded, O(n log n), no numpy dependency (buffer protocol only).
+ * O(n log n) on up to `threads` pthreads (see build_bvh2: bit-identical output for
+ * any thread count), no numpy dependency (buffer protocol only).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
+#include <pthread.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
@@ -145,14 +148,119 @@ static void select_median(Ref *r, int64_t n, int64_t k, int axis) {
 
 typedef struct { int64_t node, start, end; int depth; } Task;
 
-/* Build the BVH2 over B->refs[0..n). Returns 0 or -1 (out of memory). */
-static int build_bvh2(Builder *B, int64_t n) {
-    Task *stack = (Task *)malloc(sizeof(Task) * 256);
-    if (!stack) return -1;
+/* ---- threads ------------------------------------------------------------------
+ * The BVH2 does not depend on the order in which its nodes are built: a node's
+ * split looks at its own range of refs only, and the ranges of siblings are
+ * disjoint. So the build runs in parallel without changing the tree: the top
+ * levels serially, each node's bounds and bins summed over per-thread slices
+ * (min, max and counts: exact in any order), then the subtrees below `grain`
+ * refs across the threads, each into its own node array, appended afterwards in
+ * the order the serial phase met them (children keep larger indices than their
+ * parents, which is all the collapse needs). The collapse then sees the same
+ * tree whatever the thread count: the output buffers are bit-identical. */
+#define MAX_THREADS 64
+#define PAR_BIN_MIN 65536  /* nodes of at least this many refs bin across the threads */
+
+typedef struct {
+    const Builder *B;
+    const Ref *refs;
+    int64_t cnt;
+    int pass;                 /* 0: bounds, 1: bins */
+    const double *k;          /* pass 1: per-axis bin scale */
+    const Box *cb;            /* pass 1: centroid bounds */
+    /* per-slice results */
+    Box bb, cbo;
+    int64_t npar;
+    Box bin_box[3][MAX_BINS];
+    int64_t bin_cnt[3][MAX_BINS];
+    int64_t lo, hi;
+} Slice;
+
+static void slice_bounds(Slice *s) {
+    box_empty(&s->bb);
+    box_empty(&s->cbo);
+    s->npar = 0;
+    for (int64_t i = s->lo; i < s->hi; i++) {
+        const Ref *r = &s->refs[i];
+        s->npar += r->prim < 0;
+        box_grow_ref(&s->bb, r);
+        for (int a = 0; a < 3; a++) {
+            float c = r->lo[a] + r->hi[a];
+            if (c < s->cbo.lo[a]) s->cbo.lo[a] = c;
+            if (c > s->cbo.hi[a]) s->cbo.hi[a] = c;
+        }
+    }
+}
+
+static void slice_bins(Slice *s) {
+    const int nb = s->B->bins;
+    for (int a = 0; a < 3; a++)
+        for (int b = 0; b < nb; b++) { box_empty(&s->bin_box[a][b]); s->bin_cnt[a][b] = 0; }
+    for (int64_t i = s->lo; i < s->hi; i++) {
+        const Ref *r = &s->refs[i];
+        for (int a = 0; a < 3; a++) {
+            int b = (int)(((double)(r->lo[a] + r->hi[a]) - s->cb->lo[a]) * s->k[a]);
+            if (b < 0) b = 0;
+            if (b >= nb) b = nb - 1;
+            s->bin_cnt[a][b]++;
+            box_grow_ref(&s->bin_box[a][b], r);
+        }
+    }
+}
+
+static void *slice_main(void *arg) {
+    Slice *s = (Slice *)arg;
+    if (s->pass == 0) slice_bounds(s);
+    else slice_bins(s);
+    return NULL;
+}
+
+/* Run pass over refs[0..cnt) in `threads` slices (the calling thread takes the first). */
+static void run_slices(Slice *sl, int threads, const Builder *B, const Ref *refs, int64_t cnt, int pass, const double *k, const Box *cb) {
+    pthread_t tid[MAX_THREADS];
+    int started[MAX_THREADS] = {0};
+    for (int t = 0; t < threads; t++) {
+        sl[t].B = B;
+        sl[t].refs = refs;
+        sl[t].cnt = cnt;
+        sl[t].pass = pass;
+        sl[t].k = k;
+        sl[t].cb = cb;
+        sl[t].lo = cnt * t / threads;
+        sl[t].hi = cnt * (t + 1) / threads;
+    }
+    for (int t = 1; t < threads; t++) started[t] = pthread_create(&tid[t], NULL, slice_main, &sl[t]) == 0;
+    slice_main(&sl[0]);
+    for (int t = 1; t < threads; t++) {
+        if (started[t]) pthread_join(tid[t], NULL);
+        else slice_main(&sl[t]); /* no thread: do it here */
+    }
+}
+
+typedef struct {
+    Task *v;
+    int64_t n, cap;
+} TaskList;
+
+static int tasks_push(TaskList *l, Task t) {
+    if (l->n == l->cap) {
+        int64_t cap = l->cap ? l->cap * 2 : 64;
+        Task *p = (Task *)realloc(l->v, (size_t)cap * sizeof(Task));
+        if (!p) return -1;
+        l->v = p;
+        l->cap = cap;
+    }
+    l->v[l->n++] = t;
+    return 0;
+}
+
+/* Build the BVH2 subtree of task `first` into B->nodes (its node already exists).
+ * With `deferred`, subtrees of at most `grain` refs are not built but listed there;
+ * nodes of at least PAR_BIN_MIN refs bin over `threads` slices (`sl`). */
+static int build_nodes(Builder *B, Task first, TaskList *deferred, int64_t grain, int threads, Slice *sl) {
+    Task stack[256];
     int sp = 0;
-    int64_t root = new_node(B);
-    if (root < 0) { free(stack); return -1; }
-    stack[sp++] = (Task){root, 0, n, 0};
+    stack[sp++] = first;
     Box bin_box[3][MAX_BINS];
     int64_t bin_cnt[3][MAX_BINS];
     double right_area[MAX_BINS];
@@ -162,18 +270,32 @@ static int build_bvh2(Builder *B, int64_t n) {
     while (sp > 0) {
         Task t = stack[--sp];
         int64_t cnt = t.end - t.start;
+        if (deferred && cnt <= grain) {
+            if (tasks_push(deferred, t) < 0) return -1;
+            continue;
+        }
+        const int par = threads > 1 && cnt >= PAR_BIN_MIN;
         Ref *refs = B->refs + t.start;
         Box bb, cb;
         box_empty(&bb);
         box_empty(&cb);
         int64_t npar = 0;
-        for (int64_t i = 0; i < cnt; i++) {
-            npar += refs[i].prim < 0;
-            box_grow_ref(&bb, &refs[i]);
-            for (int a = 0; a < 3; a++) {
-                float c = refs[i].lo[a] + refs[i].hi[a];
-                if (c < cb.lo[a]) cb.lo[a] = c;
-                if (c > cb.hi[a]) cb.hi[a] = c;
+        if (par) {
+            run_slices(sl, threads, B, refs, cnt, 0, NULL, NULL);
+            for (int s = 0; s < threads; s++) {
+                box_grow(&bb, &sl[s].bb);
+                box_grow(&cb, &sl[s].cbo);
+                npar += sl[s].npar;
+            }
+        } else {
+            for (int64_t i = 0; i < cnt; i++) {
+                npar += refs[i].prim < 0;
+                box_grow_ref(&bb, &refs[i]);
+                for (int a = 0; a < 3; a++) {
+                    float c = refs[i].lo[a] + refs[i].hi[a];
+                    if (c < cb.lo[a]) cb.lo[a] = c;
+                    if (c > cb.hi[a]) cb.hi[a] = c;
+                }
             }
         }
         Node2 *node = &B->nodes[t.node];
@@ -202,14 +324,24 @@ static int build_bvh2(Builder *B, int64_t n) {
                     k[a] = ext > 0 ? (double)nb * (1.0 - 1e-6) / ext : 0.0;
                     for (int b = 0; b < nb; b++) { box_empty(&bin_box[a][b]); bin_cnt[a][b] = 0; }
                 }
-                for (int64_t i = 0; i < cnt; i++) {
-                    const Ref *r = &refs[i];
-                    for (int a = 0; a < 3; a++) {
-                        int b = (int)(((double)(r->lo[a] + r->hi[a]) - cb.lo[a]) * k[a]);
-                        if (b < 0) b = 0;
-                        if (b >= nb) b = nb - 1;
-                        bin_cnt[a][b]++;
-                        box_grow_ref(&bin_box[a][b], r);
+                if (par) {
+                    run_slices(sl, threads, B, refs, cnt, 1, k, &cb);
+                    for (int s = 0; s < threads; s++)
+                        for (int a = 0; a < 3; a++)
+                            for (int b = 0; b < nb; b++) {
+                                box_grow(&bin_box[a][b], &sl[s].bin_box[a][b]);
+                                bin_cnt[a][b] += sl[s].bin_cnt[a][b];
+                            }
+                } else {
+                    for (int64_t i = 0; i < cnt; i++) {
+                        const Ref *r = &refs[i];
+                        for (int a = 0; a < 3; a++) {
+                            int b = (int)(((double)(r->lo[a] + r->hi[a]) - cb.lo[a]) * k[a]);
+                            if (b < 0) b = 0;
+                            if (b >= nb) b = nb - 1;
+                            bin_cnt[a][b]++;
+                            box_grow_ref(&bin_box[a][b], r);
+                        }
                     }
                 }
                 for (int a = 0; a < 3; a++) {
@@ -286,18 +418,128 @@ static int build_bvh2(Builder *B, int64_t n) {
             continue;
         }
         int64_t l = new_node(B), r = new_node(B);
-        if (l < 0 || r < 0) { free(stack); return -1; }
+        if (l < 0 || r < 0) return -1;
         node = &B->nodes[t.node]; /* realloc may have moved it */
         node->left = (int32_t)l;
         node->right = (int32_t)r;
         node->start = (int32_t)t.start;
         node->count = (int32_t)cnt;
-        if (sp + 2 > 256) { free(stack); return -1; } /* depth is capped well below this */
+        if (sp + 2 > 256) return -1; /* depth is capped well below this */
         stack[sp++] = (Task){r, t.start + mid, t.end, t.depth + 1};
         stack[sp++] = (Task){l, t.start, t.start + mid, t.depth + 1};
     }
-    free(stack);
     return 0;
+}
+
+/* One thread of the subtree phase: takes the next deferred task until none is left,
+ * building each into its own Builder's node array (local node 0: the task's root). */
+typedef struct {
+    Builder local;
+    const TaskList *tasks;
+    int64_t *next;            /* shared: the next task to take */
+    pthread_mutex_t *lock;
+    int64_t *first_node;      /* per task: its first node in `local`, then its count */
+    int64_t *node_count;
+    int *owner;               /* per task: the thread that built it */
+    int id;
+    int rc;
+} SubtreeWorker;
+
+static void *subtree_main(void *arg) {
+    SubtreeWorker *w = (SubtreeWorker *)arg;
+    for (;;) {
+        pthread_mutex_lock(w->lock);
+        int64_t k = (*w->next)++;
+        pthread_mutex_unlock(w->lock);
+        if (k >= w->tasks->n || w->rc) break;
+        Task t = w->tasks->v[k];
+        int64_t root = new_node(&w->local);
+        if (root < 0) { w->rc = -1; break; }
+        w->first_node[k] = root;
+        w->owner[k] = w->id;
+        t.node = root;
+        if (build_nodes(&w->local, t, NULL, 0, 1, NULL) < 0) { w->rc = -1; break; }
+        w->node_count[k] = w->local.nnodes - root;
+    }
+    return NULL;
+}
+
+/* Build the BVH2 over B->refs[0..n) on `threads` threads. Returns 0 or -1 (out of memory). */
+static int build_bvh2(Builder *B, int64_t n, int threads) {
+    int64_t root = new_node(B);
+    if (root < 0) return -1;
+    Task first = {root, 0, n, 0};
+    if (threads <= 1 || n < 2 * PAR_BIN_MIN) return build_nodes(B, first, NULL, 0, 1, NULL);
+    Slice *sl = (Slice *)malloc((size_t)threads * sizeof(Slice));
+    TaskList tasks = {0};
+    if (!sl) return -1;
+    /* subtrees small enough that a few dozen per thread balance the load */
+    int64_t grain = n / (16 * threads);
+    int rc = build_nodes(B, first, &tasks, grain, threads, sl);
+    free(sl);
+    if (rc < 0 || tasks.n == 0) { free(tasks.v); return rc; }
+
+    int64_t *first_node = (int64_t *)calloc((size_t)tasks.n, sizeof(int64_t));
+    int64_t *node_count = (int64_t *)calloc((size_t)tasks.n, sizeof(int64_t));
+    int *owner = (int *)calloc((size_t)tasks.n, sizeof(int));
+    SubtreeWorker *w = (SubtreeWorker *)calloc((size_t)threads, sizeof(SubtreeWorker));
+    pthread_t tid[MAX_THREADS];
+    int started[MAX_THREADS] = {0};
+    pthread_mutex_t lock;
+    int64_t next = 0;
+    if (!first_node || !node_count || !owner || !w) rc = -1;
+    if (rc == 0) {
+        pthread_mutex_init(&lock, NULL);
+        for (int i = 0; i < threads; i++) {
+            w[i].local = *B;
+            w[i].local.nodes = NULL;
+            w[i].local.nnodes = w[i].local.cap = 0;
+            w[i].local.depth_seen = 0;
+            w[i].local.forced_median = w[i].local.kind_splits = 0;
+            w[i].tasks = &tasks;
+            w[i].next = &next;
+            w[i].lock = &lock;
+            w[i].first_node = first_node;
+            w[i].node_count = node_count;
+            w[i].owner = owner;
+            w[i].id = i;
+        }
+        for (int i = 1; i < threads; i++) started[i] = pthread_create(&tid[i], NULL, subtree_main, &w[i]) == 0;
+        subtree_main(&w[0]);
+        for (int i = 1; i < threads; i++)
+            if (started[i]) pthread_join(tid[i], NULL);
+        pthread_mutex_destroy(&lock);
+        for (int i = 0; i < threads; i++) {
+            if (w[i].rc) rc = -1;
+            if (w[i].local.depth_seen > B->depth_seen) B->depth_seen = w[i].local.depth_seen;
+            B->forced_median += w[i].local.forced_median;
+            B->kind_splits += w[i].local.kind_splits;
+        }
+        if (next < tasks.n) rc = -1; /* a thread stopped early: out of memory */
+    }
+    /* append each task's nodes in task order: local index root + j (j >= 1) -> base + j - 1 */
+    for (int64_t k = 0; rc == 0 && k < tasks.n; k++) {
+        const Node2 *src = w[owner[k]].local.nodes + first_node[k];
+        const int64_t m = node_count[k], base = B->nnodes, shift = base - 1 - first_node[k];
+        for (int64_t j = 1; j < m && rc == 0; j++)
+            if (new_node(B) < 0) rc = -1;
+        if (rc) break;
+        Node2 *dst = B->nodes;
+        for (int64_t j = 0; j < m; j++) {
+            Node2 x = src[j];
+            if (!IS_LEAF2(&x)) { x.left = (int32_t)(x.left + shift); x.right = (int32_t)(x.right + shift); }
+            if (j == 0) dst[tasks.v[k].node] = x;
+            else dst[base + j - 1] = x;
+        }
+    }
+    if (w)
+        for (int i = 0; i < threads; i++) free(w[i].local.nodes);
+    free(w);
+    free(owner);
+    free(node_count);
+    free(first_node);
+    free(tasks.v);
+    return rc;
 }
 
 /* ---- growable float32 output ------------------------------------------------ */
@@ -511,7 +753,7 @@ static int32_t collapse(Collapse *C, const Dp *dp, int32_t n2, int depth) {
 }
 
 /* Build one tree (triangles or spheres) and append it; returns its root ref and box. */
-static int build_tree(Collapse *C, int64_t n, int32_t *root_ref, Box *root_box, int64_t *bvh2_nodes) {
+static int build_tree(Collapse *C, int64_t n, int32_t *root_ref, Box *root_box, int64_t *bvh2_nodes, int threads) {
     Builder *B = C->B;
     B->refs = (Ref *)malloc((size_t)n * sizeof(Ref));
     if (!B->refs) return -1;
@@ -559,7 +801,7 @@ static int build_tree(Collapse *C, int64_t n, int32_t *root_ref, Box *root_box, 
     B->depth_seen = 0;
     const int max_leaf = B->max_leaf;
     if (n <= B->small_tree && n > B->max_leaf) B->max_leaf = (int)n;
-    int rc = build_bvh2(B, n);
+    int rc = build_bvh2(B, n, threads);
     if (rc < 0) { B->max_leaf = max_leaf; return -1; }
     *bvh2_nodes += B->nnodes;
     *root_box = B->nodes[0].box;
@@ -597,15 +839,16 @@ static int get_float_buffer(PyObject *obj, Py_buffer *view, const char *what) {
 
 static PyObject *py_build(PyObject *self, PyObject *args, PyObject *kw) {
     static char *kwlist[] = {"triangles", "spheres", "packet_width", "max_leaf", "bins", "max_depth", "packet_cost",
-                             "pairs", "small_tree", NULL};
+                             "pairs", "small_tree", "threads", NULL};
     PyObject *tri_obj, *sph_obj, *pair_obj = Py_None;
-    int width = 8, max_leaf = 8, bins = 16, max_depth = 38, small_tree = 0;
+    int width = 8, max_leaf = 8, bins = 16, max_depth = 38, small_tree = 0, threads = 1;
     double packet_cost = 1.0;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "OO|iiiidOi", kwlist, &tri_obj, &sph_obj, &width, &max_leaf, &bins,
-                                     &max_depth, &packet_cost, &pair_obj, &small_tree))
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "OO|iiiidOii", kwlist, &tri_obj, &sph_obj, &width, &max_leaf, &bins,
+                                     &max_depth, &packet_cost, &pair_obj, &small_tree, &threads))
         return NULL;
     if (small_tree < 0 || small_tree > 8 * width) return PyErr_Format(PyExc_ValueError, "small_tree must be in 0..%d", 8 * width);
     if (!(packet_cost > 0.0 && packet_cost < 100.0)) return PyErr_Format(PyExc_ValueError, "packet_cost must be in (0, 100)");
+    if (threads < 1 || threads > MAX_THREADS) return PyErr_Format(PyExc_ValueError, "threads must be in 1..%d", MAX_THREADS);
     if (width != 4 && width != 8) return PyErr_Format(PyExc_ValueError, "packet_width must be 4 or 8");
     if (max_leaf < 1 || max_leaf > 8 * width) return PyErr_Format(PyExc_ValueError, "max_leaf must be in 1..%d", 8 * width);
     if (bins < 2 || bins > MAX_BINS) return PyErr_Format(PyExc_ValueError, "bins must be in 2..%d", MAX_BINS);
@@ -691,12 +934,12 @@ static PyObject *py_build(PyObject *self, PyObject *args, PyObject *kw) {
     }
     if (rc == 0 && nrefs > 0) {
         C.kind = 0;
-        rc = build_tree(&C, nrefs, &roots[0], &boxes[0], &bvh2_nodes);
+        rc = build_tree(&C, nrefs, &roots[0], &boxes[0], &bvh2_nodes, threads);
         depth_tri = B.depth_seen;
     }
     if (rc == 0 && ns > 0) {
         C.kind = 1;
-        rc = build_tree(&C, ns, &roots[1], &boxes[1], &bvh2_nodes);
+        rc = build_tree(&C, ns, &roots[1], &boxes[1], &bvh2_nodes, threads);
         depth_sph = B.depth_seen;
     }
     if (rc == 0 && both) {
@@ -745,7 +988,7 @@ static PyObject *py_build(PyObject *self, PyObject *args, PyObject *kw) {
 
 static PyMethodDef methods[] = {
     {"build", (PyCFunction)(void (*)(void))py_build, METH_VARARGS | METH_KEYWORDS,
-     "build(triangles, spheres, packet_width=8, max_leaf=8, bins=16, max_depth=38, packet_cost=1.0, pairs=None) -> dict"},
+     "build(triangles, spheres, packet_width=8, max_leaf=8, bins=16, max_depth=38, packet_cost=1.0, pairs=None, small_tree=0, threads=1) -> dict"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -1,7 +1,9 @@
 """Build the device BVH of a scene's triangles and spheres.
 
-The work happens in the compiled helper ``worker.bvh._build`` (binned SAH in C,
-single-threaded; ~0.6 s for 1M triangles here). It builds a binned-SAH BVH2
+The work happens in the compiled helper ``worker.bvh._build`` (binned SAH in C on
+``threads`` pthreads, by default one per core: the top levels bin over slices of
+their primitives, the subtrees below them build in parallel; the output is
+bit-identical whatever the thread count). It builds a binned-SAH BVH2
 over the primitive boxes, collapses it into 8-wide nodes with the optimal SAH
 dynamic programme of Ylitie et al. 2017 (a third fewer nodes than greedily
 opening the largest child) and writes the two float32 buffers declared in
@@ -33,6 +35,7 @@ root whose two children are their roots.
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass, field
 
@@ -69,6 +72,16 @@ SMALL_TREE = 32
 # (64 entries) is overflow-proof for wide trees up to 40 levels deep.
 MAX_DEPTH = 38
 MAX_WIDE_DEPTH = 40
+MAX_THREADS = 64  # the C helper's limit
+
+
+def default_threads() -> int:
+    """One build thread per core this process may run on."""
+    try:
+        n = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        n = os.cpu_count() or 1
+    return max(1, min(MAX_THREADS, n))
 
 
 @dataclass
@@ -108,10 +121,13 @@ def build_bvh(
     max_depth: int = MAX_DEPTH,
     packet_cost: float = PACKET_COST,
     small_tree: int = SMALL_TREE,
+    threads: int | None = None,
 ) -> BVH:
     """The device BVH of ``triangles`` (n, 3, 3) and ``spheres`` (m, 4: centre, radius);
     ``pairs`` (k, 2): triangle indices (a, b) intersected as one parallelogram each
-    (checked by worker.geometry.check_parallelograms; here only range and uniqueness)."""
+    (checked by worker.geometry.check_parallelograms; here only range and uniqueness).
+    ``threads``: build threads (default: the cores this process may use); the result
+    does not depend on it."""
     tris = _as_f32(triangles, (3, 3), "triangles")
     sph = _as_f32(spheres if spheres is not None else np.zeros((0, 4), np.float32), (4,), "spheres")
     pr = None
@@ -122,8 +138,11 @@ def build_bvh(
         pr = np.ascontiguousarray(pr, dtype=np.int32)
     if not 4 <= max_depth <= MAX_DEPTH:
         raise ValueError(f"max_depth must be in 4..{MAX_DEPTH}")
+    n_threads = default_threads() if threads is None else int(threads)
+    if not 1 <= n_threads <= MAX_THREADS:
+        raise ValueError(f"threads must be in 1..{MAX_THREADS}")
     t0 = time.perf_counter()
-    out = _build.build(tris, sph, packet_width, max_leaf, bins, max_depth, packet_cost, pr, min(small_tree, 8 * packet_width))
+    out = _build.build(tris, sph, packet_width, max_leaf, bins, max_depth, packet_cost, pr, min(small_tree, 8 * packet_width), n_threads)
     seconds = time.perf_counter() - t0
     nodes = np.frombuffer(out.pop("nodes"), dtype=np.float32)
     prims = np.frombuffer(out.pop("prims"), dtype=np.float32)
