@@ -1,4 +1,14 @@
-"""Reading triangle meshes from Wavefront OBJ and PLY files (through trimesh).
+"""Reading triangle meshes from Wavefront OBJ and PLY files.
+
+The common layouts are read by numpy over the whole file, with no Python loop
+per vertex or face (a 1.3M-triangle binary PLY in well under a second): binary
+PLY through `np.frombuffer` with the header parsed (the sizes it declares are
+checked against the bytes there are before anything is read), OBJ by splitting
+out the ``v``/``vt``/``vn``/``f`` lines once and parsing their numbers in one go
+(``f`` corners as ``v``, ``v/t``, ``v//n`` or ``v/t/n``, negative indices
+relative to the elements defined so far, polygons fan-triangulated). The rest
+(ASCII PLY, binary PLY with polygons of several sizes, OBJ mixing corner
+layouts, indented lines or line continuations) goes through trimesh.
 
 Polygons are triangulated by the loader; vertex normals are kept when the
 file has them (smooth shading) and dropped otherwise (flat shading from the
@@ -12,6 +22,7 @@ decompressed: a gzip'd OBJ or PLY does not parse, so it cannot inflate.
 from __future__ import annotations
 
 import io
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -48,20 +59,12 @@ def _triangulate(faces) -> np.ndarray:
     return np.asarray(tris, np.int64).reshape(-1, 3)
 
 
-def _parts(source: str | Path | bytes, fmt: str) -> list[dict]:
-    """The loader's keyword dictionaries, one per object in the file."""
-    import warnings
-
+def _parts(data: bytes, fmt: str) -> list[dict]:
+    """trimesh's keyword dictionaries, one per object in the file."""
     from trimesh.exchange.obj import load_obj
     from trimesh.exchange.ply import load_ply
 
-    if isinstance(source, (bytes, bytearray)):
-        stream = io.BytesIO(source)
-    else:
-        path = Path(source)
-        if not path.is_file():
-            raise MeshFileError(f"mesh file not found: {path}")
-        stream = io.BytesIO(path.read_bytes())
+    stream = io.BytesIO(data)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         if fmt == "ply":
@@ -70,17 +73,36 @@ def _parts(source: str | Path | bytes, fmt: str) -> list[dict]:
         return list(loaded.get("geometry", {}).values()) if "geometry" in loaded else [loaded]
 
 
+def _read(source: str | Path | bytes) -> bytes:
+    if isinstance(source, (bytes, bytearray)):
+        return bytes(source)
+    path = Path(source)
+    if not path.is_file():
+        raise MeshFileError(f"mesh file not found: {path}")
+    return path.read_bytes()
+
+
 def load_mesh(source: str | Path | bytes, format: str, max_coordinate: float | None = None) -> MeshData:
     """Load an OBJ or PLY mesh from a path or from the file's bytes."""
     fmt = format.lower()
     if fmt not in ("obj", "ply"):
         raise MeshFileError(f"unsupported mesh format {format!r} (obj or ply)")
+    data = _read(source)
     try:
-        parts = _parts(source, fmt)
+        try:
+            mesh = _obj_fast(data) if fmt == "obj" else _ply_fast(data)
+        except _Unsupported:
+            mesh = _load_general(data, fmt)
     except MeshFileError:
         raise
     except Exception as e:  # the loaders raise many kinds on malformed input
         raise MeshFileError(f"cannot parse {fmt.upper()} mesh: {e}") from None
+    return _checked(mesh, max_coordinate)
+
+
+def _load_general(data: bytes, fmt: str) -> MeshData:
+    """Any layout trimesh reads (the fast readers' fallback)."""
+    parts = _parts(data, fmt)
     vertices, faces, normals, uvs = [], [], [], []
     offset = 0
     keep_normals = keep_uvs = True
@@ -109,17 +131,308 @@ def load_mesh(source: str | Path | bytes, format: str, max_coordinate: float | N
         offset += len(v)
     if not faces:
         raise MeshFileError("the mesh file holds no triangles")
-    v = np.concatenate(vertices)
+    return MeshData(
+        vertices=np.concatenate(vertices),
+        faces=np.concatenate(faces),
+        normals=np.concatenate(normals) if keep_normals and normals else None,
+        uvs=np.concatenate(uvs) if keep_uvs and uvs else None,
+    )
+
+
+def _checked(mesh: MeshData, max_coordinate: float | None) -> MeshData:
+    """The checks every mesh passes, whichever reader read it."""
+    v, f = mesh.vertices, mesh.faces
+    if len(f) == 0:
+        raise MeshFileError("the mesh file holds no triangles")
     if not np.all(np.isfinite(v)):
         raise MeshFileError("the mesh file has non-finite vertex coordinates")
     if max_coordinate is not None and v.size and float(np.abs(v).max()) > max_coordinate:
         raise MeshFileError(
             f"the mesh file has a vertex coordinate of {float(np.abs(v).max()):g}, beyond the limit max_coordinate={max_coordinate}"
         )
-    n = np.concatenate(normals) if keep_normals and normals else None
-    if n is not None and not np.all(np.isfinite(n)):
+    n = mesh.normals
+    if n is not None and (n.shape != v.shape or not np.all(np.isfinite(n))):
         n = None
-    uv = np.concatenate(uvs) if keep_uvs and uvs else None
-    if uv is not None and not np.all(np.isfinite(uv)):
+    uv = mesh.uvs
+    if uv is not None and (uv.shape != (len(v), 2) or not np.all(np.isfinite(uv))):
         uv = None
-    return MeshData(vertices=v, faces=np.concatenate(faces), normals=n, uvs=uv)
+    return MeshData(vertices=v, faces=np.asarray(f, np.int64), normals=n, uvs=uv)
+
+
+# ---- fast paths: numpy over the whole file, no Python loop per vertex or face ----------
+
+
+class _Unsupported(Exception):
+    """A layout the fast readers leave to trimesh (rare: mixed OBJ corner layouts,
+    ASCII PLY, binary PLY with polygons of several sizes or extra list properties)."""
+
+
+_WS = np.zeros(256, bool)
+_WS[[9, 10, 11, 12, 13, 32]] = True
+
+
+def _numbers(body: bytes) -> np.ndarray:
+    """Every whitespace-separated number of ``body`` (float64), or MeshFileError."""
+    if not body.strip():
+        return np.zeros(0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a token that is no number: "could not be read to its end"
+        try:
+            return np.fromstring(body, dtype=np.float64, sep=" ")
+        except (DeprecationWarning, ValueError) as e:
+            raise MeshFileError(f"cannot parse OBJ mesh: a number does not parse ({e})") from None
+
+
+def _token_starts(arr: np.ndarray) -> np.ndarray:
+    """Byte positions where a whitespace-separated token starts."""
+    ws = _WS[arr]
+    start = ~ws
+    start[1:] &= ws[:-1]
+    return np.flatnonzero(start)
+
+
+def _obj_lines(data: bytes):
+    """Line starts, ends and kinds ('v', 'vt', 'vn', 'f', other) of an OBJ file."""
+    buf = np.frombuffer(data, np.uint8)
+    nl = np.flatnonzero(buf == 10)
+    starts = np.concatenate([[0], nl + 1])
+    ends = np.concatenate([nl, [len(buf)]])
+    pad = np.concatenate([buf, np.zeros(3, np.uint8)])
+    c0, c1, c2 = pad[starts], pad[starts + 1], pad[starts + 2]
+    sp1, sp2 = _WS[c1], _WS[c2]
+    kinds = {
+        "v": (c0 == ord("v")) & sp1,
+        "vt": (c0 == ord("v")) & (c1 == ord("t")) & sp2,
+        "vn": (c0 == ord("v")) & (c1 == ord("n")) & sp2,
+        "f": (c0 == ord("f")) & sp1,
+    }
+    if (_WS[c0] & (ends > starts)).any() or (buf == ord("\\")).any():
+        raise _Unsupported  # indented lines or line continuations: the general reader
+    return buf, starts, ends, kinds
+
+
+def _body(buf: np.ndarray, starts: np.ndarray, ends: np.ndarray, mask: np.ndarray, skip: int) -> tuple[bytes, int]:
+    """The lines of ``mask`` without their first ``skip`` bytes, each ending in a newline."""
+    s, e = starts[mask] + skip, ends[mask]
+    n = len(s)
+    if n == 0:
+        return b"", 0
+    lengths = np.maximum(e - s, 0)
+    take = np.repeat(s - np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths) + np.arange(int(lengths.sum()))
+    out = np.empty(int(lengths.sum()) + n, np.uint8)
+    pos = np.cumsum(lengths + 1) - 1  # each line's newline
+    keep = np.ones(len(out), bool)
+    keep[pos] = False
+    out[keep] = buf[take]
+    out[pos] = 10
+    return out.tobytes(), n
+
+
+def _per_line_tokens(body: bytes, n_lines: int) -> tuple[np.ndarray, np.ndarray]:
+    """(token starts, tokens per line) of a newline-terminated body."""
+    arr = np.frombuffer(body, np.uint8)
+    ts = _token_starts(arr)
+    line_of_byte_nl = np.flatnonzero(arr == 10)
+    line = np.searchsorted(line_of_byte_nl, ts)
+    return ts, np.bincount(line, minlength=n_lines)
+
+
+def _obj_vectors(buf, starts, ends, mask, skip: int, width: int, what: str) -> np.ndarray:
+    """(n, width) leading components of each line of ``mask`` (extra components ignored)."""
+    body, n = _body(buf, starts, ends, mask, skip)
+    if n == 0:
+        return np.zeros((0, width))
+    _, counts = _per_line_tokens(body, n)
+    if (counts < width).any():
+        raise MeshFileError(f"cannot parse OBJ mesh: a '{what}' line has fewer than {width} numbers")
+    flat = _numbers(body)
+    if len(flat) != counts.sum():
+        raise MeshFileError(f"cannot parse OBJ mesh: a '{what}' line does not parse")
+    first = np.cumsum(counts) - counts
+    return flat[first[:, None] + np.arange(width)[None, :]]
+
+
+def _obj_fast(data: bytes) -> MeshData:
+    buf, starts, ends, kinds = _obj_lines(data)
+    v = _obj_vectors(buf, starts, ends, kinds["v"], 1, 3, "v")
+    vt = _obj_vectors(buf, starts, ends, kinds["vt"], 2, 2, "vt")
+    vn = _obj_vectors(buf, starts, ends, kinds["vn"], 2, 3, "vn")
+    fmask = kinds["f"]
+    body, n_f = _body(buf, starts, ends, fmask, 1)
+    if n_f == 0:
+        raise MeshFileError("the mesh file holds no triangles")
+    arr = np.frombuffer(body, np.uint8)
+    ts, corners = _per_line_tokens(body, n_f)
+    if (corners < 3).any():
+        raise MeshFileError("the mesh file has faces with fewer than 3 vertices")
+    slash = np.flatnonzero(arr == ord("/"))
+    per_token = np.bincount(np.searchsorted(ts, slash, side="right") - 1, minlength=len(ts))
+    k = int(per_token[0]) + 1 if len(ts) else 1
+    if (per_token != k - 1).any() or k > 3:
+        raise _Unsupported  # corners of several layouts (v, v/t, v//n, v/t/n) in one file
+    flat = _numbers(body.replace(b"//", b"/0/").replace(b"/", b" "))
+    if len(flat) != len(ts) * k or not np.array_equal(flat, np.round(flat)):
+        raise MeshFileError("cannot parse OBJ mesh: a face index is not an integer")
+    idx = flat.reshape(-1, k).astype(np.int64)  # one row per corner: v [t [n]], 1-based, 0: absent
+    # negative indices count back from the last element defined before the face's line
+    line_f = np.repeat(np.arange(n_f), corners)
+    before = [np.cumsum(kinds[name])[fmask][line_f] for name in ("v", "vt", "vn")[:k]]
+    for j in range(k):
+        col = idx[:, j]
+        idx[:, j] = np.where(col < 0, before[j] + col, col - 1)
+    vi = idx[:, 0]
+    if vi.min() < 0 or vi.max() >= len(v):
+        raise MeshFileError("the mesh file has face indices out of range")
+    # fan-triangulate each polygon: (c0, ci, ci+1)
+    first = np.cumsum(corners) - corners
+    n_tri = corners - 2
+    tri_line = np.repeat(np.arange(n_f), n_tri)
+    i = np.arange(int(n_tri.sum())) - np.repeat(np.cumsum(n_tri) - n_tri, n_tri) + 1
+    a = first[tri_line]
+    corner_of = np.stack([a, a + i, a + i + 1], 1)  # (m, 3) corner rows
+    cols = [vi]
+    uv_ok = k >= 2 and len(vt) > 0 and (idx[:, 1] >= 0).all() and idx[:, 1].max() < len(vt)
+    n_ok = k == 3 and len(vn) > 0 and (idx[:, 2] >= 0).all() and idx[:, 2].max() < len(vn)
+    if uv_ok:
+        cols.append(idx[:, 1])
+    if n_ok:
+        cols.append(idx[:, 2])
+    same = all(np.array_equal(c, vi) for c in cols[1:]) and (not uv_ok or len(vt) == len(v)) and (not n_ok or len(vn) == len(v))
+    if same:
+        faces = vi[corner_of]
+        return MeshData(vertices=v, faces=faces, normals=vn if n_ok else None, uvs=vt if uv_ok else None)
+    # corners whose attributes differ: one vertex per distinct (v, vt, vn) combination
+    keys = np.stack(cols, 1)
+    uniq, inverse = np.unique(keys, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    j = 1
+    uvs = normals = None
+    if uv_ok:
+        uvs = vt[uniq[:, j]]
+        j += 1
+    if n_ok:
+        normals = vn[uniq[:, j]]
+    return MeshData(vertices=v[uniq[:, 0]], faces=inverse[corner_of], normals=normals, uvs=uvs)
+
+
+_PLY_TYPES = {
+    "char": "i1",
+    "int8": "i1",
+    "uchar": "u1",
+    "uint8": "u1",
+    "short": "i2",
+    "int16": "i2",
+    "ushort": "u2",
+    "uint16": "u2",
+    "int": "i4",
+    "int32": "i4",
+    "uint": "u4",
+    "uint32": "u4",
+    "float": "f4",
+    "float32": "f4",
+    "double": "f8",
+    "float64": "f8",
+}
+_PLY_HEADER_MAX = 1 << 16
+
+
+def _ply_header(data: bytes):
+    end = data.find(b"end_header", 0, _PLY_HEADER_MAX)
+    if not data.startswith(b"ply") or end < 0:
+        raise MeshFileError("cannot parse PLY mesh: no 'ply ... end_header' header")
+    body_at = data.index(b"\n", end) + 1 if b"\n" in data[end : end + 16] else len(data)
+    fmt = None
+    elements: list[tuple[str, int, list]] = []
+    for raw in data[:end].decode("ascii", errors="replace").splitlines()[1:]:
+        words = raw.split()
+        if not words or words[0] in ("comment", "obj_info"):
+            continue
+        if words[0] == "format" and len(words) >= 2:
+            fmt = words[1]
+        elif words[0] == "element" and len(words) == 3:
+            try:
+                count = int(words[2])
+            except ValueError:
+                raise MeshFileError(f"cannot parse PLY mesh: bad element count {words[2]!r}") from None
+            if count < 0:
+                raise MeshFileError("cannot parse PLY mesh: negative element count")
+            elements.append((words[1], count, []))
+        elif words[0] == "property" and elements:
+            elements[-1][2].append(words[1:])
+        else:
+            raise MeshFileError(f"cannot parse PLY mesh: header line {raw.strip()[:60]!r}")
+    return fmt, elements, body_at
+
+
+def _ply_type(name: str, order: str) -> np.dtype:
+    if name not in _PLY_TYPES:
+        raise MeshFileError(f"cannot parse PLY mesh: unknown property type {name!r}")
+    return np.dtype(order + _PLY_TYPES[name])
+
+
+def _ply_fast(data: bytes) -> MeshData:
+    fmt, elements, at = _ply_header(data)
+    if fmt not in ("binary_little_endian", "binary_big_endian"):
+        raise _Unsupported  # ascii: the general reader
+    order = "<" if fmt == "binary_little_endian" else ">"
+    vertex = face = None
+    for name, count, props in elements:
+        lists = [i for i, p in enumerate(props) if p[0] == "list"]
+        if lists:
+            li = lists[0]
+            if name != "face" or len(lists) != 1 or len(props[li]) != 4 or props[li][3] not in ("vertex_indices", "vertex_index"):
+                raise _Unsupported
+            ctype, itype = _ply_type(props[li][1], order), _ply_type(props[li][2], order)
+            before = [(p[1], _ply_type(p[0], order)) for p in props[:li]]
+            after = [(p[1], _ply_type(p[0], order)) for p in props[li + 1 :]]
+            if count == 0:
+                face = np.zeros((0, 3), np.int64)
+                continue
+            head = int(sum(t.itemsize for _, t in before))
+            if at + head + ctype.itemsize > len(data):
+                raise MeshFileError(f"cannot parse PLY mesh: the header declares {count} faces, the file ends first")
+            c = int(np.frombuffer(data, ctype, 1, at + head)[0])
+            if c < 3:
+                raise MeshFileError("the mesh file has faces with fewer than 3 vertices")
+            try:
+                rec = np.dtype(before + [("__n", ctype), ("__i", itype, (c,))] + after)
+            except ValueError:
+                raise MeshFileError("cannot parse PLY mesh: bad properties of element 'face'") from None
+            fit = min(count, (len(data) - at) // rec.itemsize)
+            block = np.frombuffer(data, rec, fit, at)
+            if (block["__n"] != c).any():
+                raise _Unsupported  # polygons of several sizes: records of several lengths
+            tail = at + fit * rec.itemsize + head  # the count of the first record that does not fit
+            if fit < count and tail + ctype.itemsize <= len(data) and int(np.frombuffer(data, ctype, 1, tail)[0]) != c:
+                raise _Unsupported
+            if fit < count:
+                raise MeshFileError(f"cannot parse PLY mesh: the header declares {count} faces, the file ends first")
+            face = _triangulate(block["__i"].astype(np.int64))
+            at += count * rec.itemsize
+        else:
+            fields = [(p[1], _ply_type(p[0], order)) for p in props]
+            if len(fields) != len(props) or len({f[0] for f in fields}) != len(fields):
+                raise MeshFileError(f"cannot parse PLY mesh: bad properties of element {name!r}")
+            rec = np.dtype(fields) if fields else np.dtype([])
+            if at + count * rec.itemsize > len(data):
+                raise MeshFileError(f"cannot parse PLY mesh: the header declares {count} {name} records, the file ends first")
+            if name == "vertex":
+                vertex = np.frombuffer(data, rec, count, at)
+            at += count * rec.itemsize
+    if vertex is None or face is None or not all(a in vertex.dtype.names for a in "xyz"):
+        raise MeshFileError("cannot parse PLY mesh: no vertex x, y, z or no face element")
+    names = vertex.dtype.names
+
+    def columns(*axes: str) -> np.ndarray:
+        return np.stack([vertex[a].astype(np.float64) for a in axes], 1)
+
+    v = columns("x", "y", "z")
+    normals = columns("nx", "ny", "nz") if all(a in names for a in ("nx", "ny", "nz")) else None
+    uvs = None
+    for pair in (("texture_u", "texture_v"), ("s", "t"), ("u", "v"), ("texture_s", "texture_t")):
+        if all(a in names for a in pair):
+            uvs = columns(*pair)
+            break
+    if len(face) and (face.min() < 0 or face.max() >= len(v)):
+        raise MeshFileError("the mesh file has face indices out of range")
+    return MeshData(vertices=v, faces=face, normals=normals, uvs=uvs)

@@ -1,0 +1,185 @@
+"""The numpy mesh readers (service/scene/meshfile.py) against trimesh, the general reader
+they fall back to: the same triangles, normals and (u, v) on every layout the fast path
+takes, and the refusals (out-of-range indices, truncated PLY bodies, bad numbers)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from service.scene import meshfile
+from service.scene.meshfile import MeshFileError, load_mesh
+
+
+def corners(mesh) -> np.ndarray:
+    """The triangles' corners (and their attributes) in a canonical order."""
+    cols = [mesh.vertices[mesh.faces].reshape(len(mesh.faces), -1)]
+    if mesh.normals is not None:
+        cols.append(mesh.normals[mesh.faces].reshape(len(mesh.faces), -1))
+    if mesh.uvs is not None:
+        cols.append(mesh.uvs[mesh.faces].reshape(len(mesh.faces), -1))
+    rows = np.round(np.concatenate(cols, 1), 6)
+    return rows[np.lexsort(rows.T[::-1])]
+
+
+def general(data: bytes, fmt: str):
+    return meshfile._checked(meshfile._load_general(data, fmt), None)
+
+
+def fast(data: bytes, fmt: str):
+    mesh = meshfile._obj_fast(data) if fmt == "obj" else meshfile._ply_fast(data)
+    return meshfile._checked(mesh, None)
+
+
+def grid(n: int = 6, seed: int = 3):
+    rng = np.random.default_rng(seed)
+    x = np.linspace(0, 1, n)
+    X, Y = np.meshgrid(x, x, indexing="ij")
+    v = np.stack([X.ravel(), Y.ravel(), rng.uniform(0, 0.1, n * n)], 1)
+    idx = np.arange(n * n).reshape(n, n)
+    quads = np.stack([idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel(), idx[1:, :-1].ravel()], 1)
+    nrm = rng.normal(size=(n * n, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    return v, quads, nrm, v[:, :2].copy()
+
+
+def obj_text(v, faces, nrm=None, uv=None, layout="v", negative=False) -> bytes:
+    lines = ["# a grid", "o grid", "mtllib none.mtl"]
+    lines += [f"v {a:.6f} {b:.6f} {c:.6f}" for a, b, c in v]
+    if uv is not None:
+        lines += [f"vt {a:.6f} {b:.6f}" for a, b in uv]
+    if nrm is not None:
+        lines += [f"vn {a:.6f} {b:.6f} {c:.6f}" for a, b, c in nrm]
+    lines += ["usemtl x", "s off"]
+    n = len(v)
+    for face in faces:
+        ids = [i - n if negative else i + 1 for i in face]
+        if layout == "v":
+            lines.append("f " + " ".join(str(i) for i in ids))
+        elif layout == "v/t":
+            lines.append("f " + " ".join(f"{i}/{i}" for i in ids))
+        elif layout == "v//n":
+            lines.append("f " + " ".join(f"{i}//{i}" for i in ids))
+        else:
+            lines.append("f " + " ".join(f"{i}/{i}/{i}" for i in ids))
+    return ("\n".join(lines) + "\n").encode()
+
+
+@pytest.mark.parametrize("layout", ["v", "v/t", "v//n", "v/t/n"])
+@pytest.mark.parametrize("negative", [False, True])
+def test_obj_layouts_read_as_trimesh_reads_them(layout, negative):
+    v, quads, nrm, uv = grid()
+    data = obj_text(v, quads, nrm if "n" in layout else None, uv if "t" in layout else None, layout, negative)
+    ours, ref = fast(data, "obj"), general(data, "obj")
+    assert len(ours.faces) == 2 * len(quads)
+    assert (ours.normals is None) == ("n" not in layout) and (ours.uvs is None) == ("t" not in layout)
+    np.testing.assert_allclose(corners(ours), corners(ref), atol=1e-6)
+
+
+def test_obj_corners_with_their_own_attribute_indices_get_their_own_vertices():
+    """f 1/3/2 ...: the (v, vt, vn) combinations become vertices, as trimesh makes them."""
+    data = b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nvn 0 0 1\nvn 0 0 -1\nf 1/1/1 2/2/1 3/3/2\nf 2/3/2 4/1/1 3/2/1\n"
+    ours, ref = fast(data, "obj"), general(data, "obj")
+    assert ours.normals is not None and ours.uvs is not None
+    np.testing.assert_allclose(corners(ours), corners(ref), atol=1e-6)
+
+
+def test_obj_polygons_are_fan_triangulated():
+    data = b"v 0 0 0\nv 1 0 0\nv 2 1 0\nv 1 2 0\nv 0 1 0\nf 1 2 3 4 5\nf 1 2 3\n"
+    ours = fast(data, "obj")
+    assert ours.faces.tolist() == [[0, 1, 2], [0, 2, 3], [0, 3, 4], [0, 1, 2]]
+
+
+@pytest.mark.parametrize(
+    "data,message",
+    [
+        (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n", "out of range"),
+        (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 0 1 2\n", "out of range"),
+        (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf -4 1 2\n", "out of range"),
+        (b"v 0 0 zero\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "OBJ"),
+        (b"v 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "fewer than 3 numbers"),
+        (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2\n", "fewer than 3 vertices"),
+        (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1.5 2 3\n", "not an integer"),
+        (b"v 0 0 0\nv 1 0 0\nv 0 1 0\n", "no triangles"),
+        (b"v nan 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "non-finite"),
+    ],
+)
+def test_bad_obj_files_are_refused_with_the_reason(data, message):
+    with pytest.raises(MeshFileError, match=message):
+        load_mesh(data, "obj")
+
+
+def test_obj_layouts_the_fast_reader_leaves_alone_still_load():
+    """Corners of two layouts in one file: trimesh reads them."""
+    data = b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nvt 0 0\nf 1/1 2/1 3/1\nf 2 4 3\n"
+    with pytest.raises(meshfile._Unsupported):
+        meshfile._obj_fast(data)
+    assert len(load_mesh(data, "obj").faces) == 2
+
+
+def ply_bytes(v, faces, nrm=None, uv=None, order="<", extra_face_prop=False, index_type="int") -> bytes:
+    fields = [("x", "f4"), ("y", "f4"), ("z", "f4")]
+    if nrm is not None:
+        fields += [("nx", "f4"), ("ny", "f4"), ("nz", "f4")]
+    if uv is not None:
+        fields += [("s", "f4"), ("t", "f4")]
+    fields += [("red", "u1")]
+    rec = np.zeros(len(v), [(n, order + t) for n, t in fields])
+    for i, a in enumerate("xyz"):
+        rec[a] = v[:, i]
+    if nrm is not None:
+        for i, a in enumerate(("nx", "ny", "nz")):
+            rec[a] = nrm[:, i]
+    if uv is not None:
+        rec["s"], rec["t"] = uv[:, 0], uv[:, 1]
+    k = faces.shape[1]
+    it = {"int": "i4", "uint": "u4", "ushort": "u2"}[index_type]
+    ff = [("n", "u1"), ("i", order + it, (k,))] + ([("flags", order + "i4")] if extra_face_prop else [])
+    frec = np.zeros(len(faces), ff)
+    frec["n"], frec["i"] = k, faces
+    head = ["ply", f"format binary_{'little' if order == '<' else 'big'}_endian 1.0", "comment made by a test"]
+    head += [f"element vertex {len(v)}"] + [f"property {'float' if t == 'f4' else 'uchar'} {n}" for n, t in fields]
+    head += [f"element face {len(faces)}", f"property list uchar {index_type} vertex_indices"]
+    head += ["property int flags"] if extra_face_prop else []
+    head += ["end_header"]
+    return ("\n".join(head) + "\n").encode() + rec.tobytes() + frec.tobytes()
+
+
+@pytest.mark.parametrize("order", ["<", ">"])
+@pytest.mark.parametrize("attrs", [False, True])
+@pytest.mark.parametrize("quads", [False, True])
+def test_binary_ply_reads_as_trimesh_reads_it(order, attrs, quads):
+    v, q, nrm, uv = grid()
+    faces = q if quads else np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]])
+    data = ply_bytes(v, faces, nrm if attrs else None, uv if attrs else None, order, extra_face_prop=quads, index_type="uint")
+    ours, ref = fast(data, "ply"), general(data, "ply")
+    assert len(ours.faces) == 2 * len(q) and (ours.normals is not None) == attrs and (ours.uvs is not None) == attrs
+    np.testing.assert_allclose(corners(ours), corners(ref), atol=1e-6)
+
+
+def test_ply_with_polygons_of_several_sizes_goes_to_the_general_reader():
+    v, q, _, _ = grid(3)
+    data = ply_bytes(v, q)
+    tri = ply_bytes(v, q[:, :3])
+    mixed = data.replace(b"element face 4", b"element face 5") + tri[tri.index(b"end_header\n") + 11 + len(v) * 13 :][:13]
+    with pytest.raises(meshfile._Unsupported):
+        meshfile._ply_fast(mixed)
+    try:  # trimesh decides; whatever it says is a mesh or a MeshFileError, never a crash
+        assert len(load_mesh(mixed, "ply").faces) == 9
+    except MeshFileError as e:
+        assert "PLY" in str(e)
+
+
+@pytest.mark.parametrize("cut", [10, 200, -1])
+def test_a_truncated_binary_ply_is_refused(cut):
+    v, q, _, _ = grid()
+    data = ply_bytes(v, q)
+    body = data.index(b"end_header\n") + 11
+    with pytest.raises(MeshFileError, match="PLY"):
+        load_mesh(data[: body + cut] if cut >= 0 else data[:-1], "ply")
+
+
+def test_ply_face_indices_out_of_range_are_refused():
+    v, q, _, _ = grid(3)
+    with pytest.raises(MeshFileError, match="out of range"):
+        load_mesh(ply_bytes(v, q + 100), "ply")
