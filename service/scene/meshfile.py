@@ -419,9 +419,9 @@ def _ply_fast(data: bytes) -> MeshData:
             if name == "vertex":
                 vertex = np.frombuffer(data, rec, count, at)
             at += count * rec.itemsize
-    if vertex is None or face is None or not all(a in vertex.dtype.names for a in "xyz"):
+    names: tuple[str, ...] = (vertex.dtype.names or ()) if vertex is not None else ()
+    if vertex is None or face is None or not all(a in names for a in "xyz"):
         raise MeshFileError("cannot parse PLY mesh: no vertex x, y, z or no face element")
-    names = vertex.dtype.names
 
     def columns(*axes: str) -> np.ndarray:
         return np.stack([vertex[a].astype(np.float64) for a in axes], 1)
