@@ -10,12 +10,23 @@ Photon mapping adds photon passes: `trace_photons(pass, chunk)` runs one photon
 task, and the gather needs each pass's photons, which `photon_source(pass)`
 supplies (on the farm: fetched from the API; in-process: traced here, chunk by
 chunk, exactly as the farm's photon tasks split them).
+
+`render_frame` keeps both cores busy with *lanes*: `SceneRenderer.lane()` is a
+second renderer over the same resident scene (geometry, scene buffers and
+programs shared) with its own command queue, film and sample buffers, and a
+thread per lane renders every other tile. One lane alone leaves a core idle at
+the tail of each pass (the last work-groups, the finish, the Python between
+passes); two queues let PoCL run one lane's pass while the other's drains.
+Each tile is rendered exactly as one lane renders it and the tiles are added
+to the frame in grid order, so the image does not depend on the lane count.
 """
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING
 
 from service.imaging.assemble import FilmAccumulator, Image
@@ -36,6 +47,8 @@ from .scene_compile import compile_scene
 from .scene_device import SceneBuffers
 
 MIN_PASS_ITEMS = 32768
+# Tiles in flight in render_frame (one per core here: 2).
+LANES = 2
 
 
 class RenderCancelled(Exception):
@@ -53,6 +66,7 @@ class SceneRenderer:
     ):
         t0 = time.perf_counter()
         self.scene = scene
+        self.assets = assets
         self.device = device or default_device()
         self.samples_per_pass = samples_per_pass or get_settings().samples_per_pass
         self.compiled = compile_scene(scene, assets)
@@ -66,17 +80,7 @@ class SceneRenderer:
         # still stop within ~20 ms of a cancel.
         tile_pixels = self.max_tile * self.max_tile
         self.samples_per_pass = max(self.samples_per_pass, -(-MIN_PASS_ITEMS // tile_pixels))
-        self.film = TileFilm(self.device, scene.film, self.max_tile)
-        self.samples = SampleBuffers(self.device, tile_pixels * self.samples_per_pass)
-        self.integrator = make_integrator(
-            self.device,
-            scene,
-            cs,
-            self.device_geometry.kernel_args,
-            self.scene_buffers.kernel_args,
-            assets,
-            bounds=self.geometry.bounds,
-        )
+        self._tile_resources()
         self.photon_tracer = None
         self.photon_source = photon_source
         self._photon_passes_loaded: set[int] = set()
@@ -90,6 +94,38 @@ class SceneRenderer:
                 self.photon_source = self.trace_pass
         self.device.queue.finish()
         self.prepare_seconds = time.perf_counter() - t0
+
+    def _tile_resources(self) -> None:
+        """What a renderer of tiles owns on its queue: the film, sample buffers and integrator."""
+        self.film = TileFilm(self.device, self.scene.film, self.max_tile)
+        self.samples = SampleBuffers(self.device, self.max_tile * self.max_tile * self.samples_per_pass)
+        self.integrator = make_integrator(
+            self.device,
+            self.scene,
+            self.compiled,
+            self.device_geometry.kernel_args,
+            self.scene_buffers.kernel_args,
+            self.assets,
+            bounds=self.geometry.bounds,
+        )
+
+    @property
+    def can_lane(self) -> bool:
+        """Whether `lane` may be used (photon mapping keeps its passes on one queue)."""
+        return self.photon_tracer is None
+
+    def lane(self) -> SceneRenderer:
+        """Another renderer of this resident scene's tiles, on its own command queue
+        (the geometry, scene buffers and compiled programs are shared, read-only)."""
+        import pyopencl as cl
+
+        if not self.can_lane:
+            raise ValueError("photon mapping renders on one lane")
+        other = copy.copy(self)
+        other.device = copy.copy(self.device)  # same context and program cache, own queue
+        other.device.queue = cl.CommandQueue(self.device.ctx)
+        other._tile_resources()
+        return other
 
     # -- photon mapping ------------------------------------------------------------------
     def trace_photons(self, pass_index: int, chunk: int) -> np.ndarray:
@@ -149,16 +185,39 @@ def render_frame(
     device: Device | None = None,
     progress: Callable[[int, int], None] | None = None,
     tile_size: int | None = None,
+    lanes: int = LANES,
 ) -> tuple[Image, float]:
-    """Render every tile in this process and assemble the frame: (image, seconds)."""
+    """Render every tile in this process and assemble the frame: (image, seconds).
+    ``lanes``: tiles in flight at once, each on its own queue and thread (the image
+    is the same for any count)."""
     t0 = time.perf_counter()
     if tile_size is not None and tile_size != scene.film.tile_size:
         scene = scene.model_copy(update={"film": scene.film.model_copy(update={"tile_size": tile_size})})
     renderer = SceneRenderer(scene, assets, device)
     acc = FilmAccumulator(scene.film)
     tiles = tile_grid(scene.film)
-    for i, tile in enumerate(tiles):
-        acc.add(renderer.render_tile(tile))
+    n_lanes = max(1, min(lanes, len(tiles))) if renderer.can_lane else 1
+    if n_lanes == 1:
+        for i, tile in enumerate(tiles):
+            acc.add(renderer.render_tile(tile))
+            if progress is not None:
+                progress(i + 1, len(tiles))
+        return acc.image(), time.perf_counter() - t0
+    workers = [renderer] + [renderer.lane() for _ in range(n_lanes - 1)]
+
+    def render_share(k: int) -> list[TileResult]:
+        # lane k renders tiles k, k + n, k + 2n, ...: each tile on one lane, start to end
+        return [workers[k].render_tile(t) for t in tiles[k::n_lanes]]
+
+    with ThreadPoolExecutor(n_lanes, thread_name_prefix="clfarm-lane") as pool:
+        shares = [pool.submit(render_share, k) for k in range(n_lanes)]
+        results: list[TileResult | None] = [None] * len(tiles)
+        for k, share in enumerate(shares):
+            for j, res in enumerate(share.result()):
+                results[k + j * n_lanes] = res
+    for i, res in enumerate(results):  # grid order: the frame's float sums do not depend on the lanes
+        assert res is not None
+        acc.add(res)
         if progress is not None:
             progress(i + 1, len(tiles))
     return acc.image(), time.perf_counter() - t0

@@ -1,0 +1,49 @@
+"""In-process renders keep tiles in flight on several lanes (worker/render.py): a lane
+is a second renderer of the resident scene with its own queue, film and sample buffers.
+The image must not depend on it: bit-identical with one lane and with several, with a
+filter whose footprint crosses tile borders (the frame adds tiles in grid order)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from service.scene import validate_scene
+from tests.test_tiling import make_scene
+from worker.render import SceneRenderer, render_frame
+
+
+@pytest.mark.parametrize("filt", [None, {"type": "box"}])
+def test_the_image_is_identical_with_the_overlap_on_and_off(filt):
+    sc = make_scene(16, filt)  # 40x36 film: 9 tiles, odd, so the lanes get unequal shares
+    one, _ = render_frame(sc, lanes=1)
+    two, _ = render_frame(sc, lanes=2)
+    three, _ = render_frame(sc, lanes=3)
+    for other in (two, three):
+        for name in ("rgba", "depth", "normal", "albedo", "coverage"):
+            assert getattr(one, name).tobytes() == getattr(other, name).tobytes(), name
+
+
+def test_a_lane_has_its_own_queue_and_buffers_and_renders_the_same_tile():
+    sc = make_scene(16)
+    r = SceneRenderer(sc)
+    lane = r.lane()
+    assert lane.device.queue is not r.device.queue and lane.device.ctx is r.device.ctx
+    assert lane.film is not r.film and lane.samples is not r.samples and lane.integrator is not r.integrator
+    assert lane.geometry is r.geometry and lane.scene_buffers is r.scene_buffers
+    from service.scene.tiles import tile_grid
+
+    tile = tile_grid(sc.film)[4]
+    a, b = r.render_tile(tile), lane.render_tile(tile)
+    for name in ("sum_wl", "sum_w", "aov_sum", "aov_count"):
+        assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), name
+
+
+def test_photon_mapping_stays_on_one_lane():
+    d = make_scene(16).model_dump(mode="json", exclude_none=True)
+    d["integrator"] = {"type": "photon", "spp": 2, "photons": 2000}
+    sc = validate_scene(d)
+    r = SceneRenderer(sc)
+    assert not r.can_lane
+    with pytest.raises(ValueError, match="one lane"):
+        r.lane()
