@@ -51,6 +51,12 @@ def terrain(n_triangles: int, rng: np.random.Generator) -> np.ndarray:
 
 def rock(n_triangles: int, center, radius: float, rng: np.random.Generator) -> np.ndarray:
     """A closed cube-sphere with a noisy radius (no degenerate triangles, no poles)."""
+    V, F = rock_mesh(n_triangles, center, radius, rng)
+    return V[F]
+
+
+def rock_mesh(n_triangles: int, center, radius: float, rng: np.random.Generator, bumps: float = 0.25, freq: float = 2.0):
+    """(vertices, faces) of `rock`: `bumps` is the relative noise amplitude, `freq` its base frequency."""
     s = max(1, int(round(np.sqrt(n_triangles / 12.0))))
     u = np.linspace(-1.0, 1.0, s + 1)
     U, W = np.meshgrid(u, u, indexing="ij")
@@ -69,9 +75,9 @@ def rock(n_triangles: int, center, radius: float, rng: np.random.Generator) -> n
             base += (s + 1) ** 2
     V = np.concatenate(verts)
     V /= np.linalg.norm(V, axis=1, keepdims=True)
-    r = radius * (1.0 + 0.25 * _noise(V, _waves(rng, 24, 3, 2.0)))
+    r = radius * (1.0 + bumps * _noise(V, _waves(rng, 24, 3, freq)))
     V = V * r[:, None] + np.asarray(center)[None, :]
-    return V[np.concatenate(faces)]
+    return V, np.concatenate(faces)
 
 
 def terrain_with_rocks(n_triangles: int = 1_000_000, seed: int = 7, n_rocks: int = 7) -> np.ndarray:
@@ -86,3 +92,115 @@ def terrain_with_rocks(n_triangles: int = 1_000_000, seed: int = 7, n_rocks: int
         center = (dist * np.cos(ang), dist * np.sin(ang), radius * 0.6)
         parts.append(rock(per_rock, center, radius, rng))
     return np.concatenate(parts).astype(np.float32)
+
+
+# ---- bench scenes: meshes in the Cornell box --------------------------------------------
+
+
+def displaced_sphere(n_triangles: int, seed: int = 11) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices, faces): a cube-sphere of radius ~0.5 at the origin with bumps at several scales."""
+    return rock_mesh(n_triangles, (0.0, 0.0, 0.0), 0.5, np.random.default_rng(seed), bumps=0.3, freq=3.0)
+
+
+def statue(n_triangles: int, seed: int = 13) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices, faces): a figure of overlapping displaced blobs on a pedestal, y up, about
+    [-0.5, 0.5] x [-1, 0.7] x [-0.4, 0.4]: detail everywhere, as a scanned statue has."""
+    rng = np.random.default_rng(seed)
+    # (centre, radius, share of the triangles): pedestal, legs, body, arms, head
+    parts = [
+        ((0.0, -0.85, 0.0), 0.35, 0.18),
+        ((-0.12, -0.45, 0.0), 0.16, 0.1),
+        ((0.12, -0.45, 0.0), 0.16, 0.1),
+        ((0.0, -0.05, 0.0), 0.27, 0.27),
+        ((-0.3, 0.0, 0.05), 0.12, 0.09),
+        ((0.3, 0.0, -0.05), 0.12, 0.09),
+        ((0.0, 0.4, 0.0), 0.16, 0.17),
+    ]
+    verts, faces, base = [], [], 0
+    for centre, radius, share in parts:
+        V, F = rock_mesh(int(n_triangles * share), centre, radius, rng, bumps=0.18, freq=4.0)
+        verts.append(V)
+        faces.append(F + base)
+        base += len(V)
+    return np.concatenate(verts), np.concatenate(faces)
+
+
+def terrain_mesh(n_triangles: int, seed: int = 7) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices, faces): the heightfield of `terrain` with its rocks, as one indexed mesh (z up)."""
+    tris = terrain_with_rocks(n_triangles, seed).astype(np.float64)
+    return tris.reshape(-1, 3), np.arange(3 * len(tris)).reshape(-1, 3)
+
+
+def write_ply(path, vertices: np.ndarray, faces: np.ndarray) -> None:
+    """A binary little-endian PLY of float32 vertices and int32 triangles."""
+    v = np.ascontiguousarray(vertices, "<f4")
+    f = np.zeros(len(faces), [("n", "u1"), ("i", "<i4", (3,))])
+    f["n"], f["i"] = 3, faces
+    head = (
+        f"ply\nformat binary_little_endian 1.0\nelement vertex {len(v)}\nproperty float x\nproperty float y\nproperty float z\n"
+        f"element face {len(f)}\nproperty list uchar int vertex_indices\nend_header\n"
+    )
+    with open(path, "wb") as out:
+        out.write(head.encode())
+        out.write(v.tobytes())
+        out.write(f.tobytes())
+
+
+MESHES = {
+    "sphere": (displaced_sphere, [{"scale": 0.75}, {"translate": [0.0, -0.25, 0.0]}]),
+    "statue": (statue, [{"scale": 0.85}, {"translate": [0.0, -0.15, 0.0]}]),
+    "terrain": (terrain_mesh, [{"rotate_x": -90}, {"scale": 0.95}, {"translate": [0.0, -0.9, 0.0]}]),
+}
+MATERIALS = {
+    "diffuse": {"type": "diffuse", "reflectance": [0.7, 0.7, 0.7]},
+    "glossy": {"type": "conductor"},  # the default eta, k: gold-like, smooth
+}
+
+
+def cornell_with_mesh(mesh_file: str, transform: list, material: dict, spp: int = 16) -> dict:
+    """examples/cornell-box.json without its boxes, with the mesh file (relative path) in it."""
+    import json
+    from pathlib import Path
+
+    d = json.loads((Path(__file__).resolve().parents[1] / "examples" / "cornell-box.json").read_text())
+    d["shapes"] = [s for s in d["shapes"] if s.get("type") != "box"]
+    d["shapes"].append({"name": "mesh", "type": "mesh", "file": mesh_file, "material": material, "transform": transform})
+    d["integrator"]["spp"] = spp
+    return d
+
+
+def write_bench_scenes(out_dir, sizes=(100_000, 1_300_000), kinds=tuple(MESHES)) -> list:
+    """Write the bench scenes (one PLY per mesh and size, a scene per material); their paths."""
+    import json
+    from pathlib import Path
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for kind in kinds:
+        make, transform = MESHES[kind]
+        for n in sizes:
+            ply = out / f"{kind}-{n // 1000}k.ply"
+            if not ply.exists():
+                write_ply(ply, *make(n))
+            for mat_name, mat in MATERIALS.items():
+                path = out / f"{kind}-{n // 1000}k-{mat_name}.json"
+                path.write_text(json.dumps(cornell_with_mesh(ply.name, transform, mat), indent=1))
+                written.append(path)
+    return written
+
+
+def main() -> None:
+    import argparse
+
+    ap = argparse.ArgumentParser(description="write the path-tracing bench scenes (meshes in the Cornell box)")
+    ap.add_argument("--out", default="/tmp/clfarm-bench-scenes")
+    ap.add_argument("--sizes", default="100000,1300000", help="triangle counts, comma-separated")
+    ap.add_argument("--kinds", default=",".join(MESHES))
+    args = ap.parse_args()
+    for p in write_bench_scenes(args.out, tuple(int(x) for x in args.sizes.split(",")), tuple(args.kinds.split(","))):
+        print(p)
+
+
+if __name__ == "__main__":
+    main()

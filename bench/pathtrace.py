@@ -1,4 +1,14 @@
-"""Path-tracing throughput on the Cornell box (max depth 8), against Mitsuba 3.
+"""Path-tracing throughput on the Cornell box (max depth 8) or any scene file, against Mitsuba 3.
+
+``python -m bench.pathtrace --scene FILE [--spp 16] [--rounds 3]`` renders a clfarm scene
+file instead (bench/meshes.py writes mesh-heavy ones: ``python -m bench.meshes``), and
+Mitsuba the same scene converted by bench/mitsuba_scene.py. Per renderer it prints
+the render's rates, the preparation (ours: mesh load, world transform, BVH, uploads;
+Mitsuba: ``load_dict``) in seconds and cores busy (CPU-s / wall-s), the total, and for
+ours the peak RSS against the device buffers; the ratios to Mitsuba are per round,
+the renderers interleaved, the load average printed with each round (the machine is
+shared: compare ratios from one round). Blender Cycles is reported as skipped (no
+converter yet) when ``bpy`` is installed.
 
 ``python -m bench.pathtrace [--spp 64]`` renders examples/cornell-box.json with
 clfarm's path tracer and, when the ``mitsuba`` package is installed, the same scene
@@ -102,24 +112,31 @@ def _cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def run_ours(spp: int) -> tuple[np.ndarray, dict]:
+def run_ours(spp: int, scene_path: str | None = None) -> tuple[np.ndarray, dict]:
     from service.scene import validate_scene
+    from worker.assets import AssetSource
     from worker.device import default_device
     from worker.render import render_frame
 
-    d = json.loads((ROOT / "examples" / "cornell-box.json").read_text())
+    path = Path(scene_path) if scene_path else ROOT / "examples" / "cornell-box.json"
+    assets = AssetSource(base_dir=path.parent)
+    d = json.loads(path.read_text())
     d["integrator"]["spp"] = 1
-    render_frame(validate_scene(d))  # warm-up: program builds, first launches
+    render_frame(validate_scene(d), assets)  # warm-up: program builds, first launches, the file cache
     d["integrator"]["spp"] = spp
     scene = validate_scene(d)
+    timings: dict = {}
     t0, c0 = time.perf_counter(), _cpu()
-    image, _ = render_frame(scene)
+    image, _ = render_frame(scene, assets, timings=timings)
     wall, cpu = time.perf_counter() - t0, _cpu() - c0
+    prep, prep_cpu = timings["prepare_seconds"], timings["prepare_cpu_seconds"]
     info = {"device": default_device().description(), "work_group_method": os.environ.get("POCL_WORK_GROUP_METHOD", "default")}
-    return image.rgba[..., :3], {"wall": wall, "cpu": cpu, **info}
+    info |= {"prep": prep, "prep_cpu": prep_cpu, "total": wall, "total_cpu": cpu, "wall": wall - prep, "cpu": cpu - prep_cpu}
+    info |= {"peak_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024, "device_bytes": timings["device_bytes"]}
+    return image.rgba[..., :3], info
 
 
-def run_mitsuba(variant: str, spp: int) -> tuple[np.ndarray, dict]:
+def run_mitsuba(variant: str, spp: int, scene_path: str | None = None) -> tuple[np.ndarray, dict]:
     if variant.startswith("llvm"):
         for path in LLVM_CANDIDATES:
             if os.path.exists(path):
@@ -128,34 +145,39 @@ def run_mitsuba(variant: str, spp: int) -> tuple[np.ndarray, dict]:
     import mitsuba as mi
 
     mi.set_variant(variant)
-    d = mi.cornell_box()
-    scene = mi.load_dict(d)
-    np.array(mi.render(scene, spp=1))  # warm-up (JIT for llvm)
+    if scene_path:
+        from .mitsuba_scene import to_mitsuba
+
+        d = to_mitsuba(scene_path)
+    else:
+        d = mi.cornell_box()
+    np.array(mi.render(mi.load_dict(d), spp=1))  # warm-up (JIT for llvm, the file cache)
     t0, c0 = time.perf_counter(), _cpu()
+    scene = mi.load_dict(d)
+    prep, prep_cpu = time.perf_counter() - t0, _cpu() - c0
     image = np.array(mi.render(scene, spp=spp), dtype=np.float32)
     wall, cpu = time.perf_counter() - t0, _cpu() - c0
-    return image[..., :3], {"wall": wall, "cpu": cpu, "device": f"mitsuba {mi.__version__} {variant}"}
+    info = {"device": f"mitsuba {mi.__version__} {variant}", "prep": prep, "prep_cpu": prep_cpu, "total": wall, "total_cpu": cpu}
+    info |= {"wall": wall - prep, "cpu": cpu - prep_cpu, "peak_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}
+    return image[..., :3], info
 
 
-def child(which: str, spp: int, out: str) -> None:
-    image, info = run_ours(spp) if which == "ours" else run_mitsuba(which, spp)
+def child(which: str, spp: int, out: str, scene_path: str | None) -> None:
+    image, info = run_ours(spp, scene_path) if which == "ours" else run_mitsuba(which, spp, scene_path)
     np.save(out, image)
     print(json.dumps(info))
 
 
-def spawn(which: str, spp: int) -> tuple[np.ndarray, dict] | None:
+def spawn(which: str, spp: int, scene_path: str | None = None) -> tuple[np.ndarray, dict] | None:
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "image.npy")
         # numpy's OpenBLAS threads spin for a while after any BLAS call (scene setup makes some):
         # that CPU time is no renderer's, so every child runs with one BLAS thread.
         env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
-        proc = subprocess.run(
-            [sys.executable, "-m", "bench.pathtrace", "--child", which, "--spp", str(spp), "--out", out],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            env=env,
-        )
+        cmd = [sys.executable, "-m", "bench.pathtrace", "--child", which, "--spp", str(spp), "--out", out]
+        if scene_path:
+            cmd += ["--scene", str(Path(scene_path).resolve())]
+        proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=env)
         if proc.returncode != 0:
             print(f"  {which}: failed ({proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else proc.returncode})")
             return None
@@ -168,49 +190,86 @@ def reference() -> np.ndarray:
     return np.asarray(oiio.ImageBuf(str(REFERENCE)).get_pixels(oiio.FLOAT), np.float64)[..., :3]
 
 
+def _load() -> str:
+    return "load average " + " ".join(f"{x:.1f}" for x in os.getloadavg())
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser(description="Cornell box path-tracing throughput vs Mitsuba 3")
+    ap = argparse.ArgumentParser(description="path-tracing throughput vs Mitsuba 3 (the Cornell box, or --scene FILE)")
     ap.add_argument("--spp", type=int, default=64)
+    ap.add_argument("--scene", help="a clfarm scene file (mesh files as ply/obj, diffuse/conductor/dielectric, emissive shapes)")
+    ap.add_argument("--rounds", type=int, default=1, help="runs of every renderer, interleaved (ratios per round)")
     ap.add_argument("--child")
     ap.add_argument("--out")
     ap.add_argument("--skip-mitsuba", action="store_true")
     args = ap.parse_args()
     if args.child:
-        child(args.child, args.spp, args.out)
+        child(args.child, args.spp, args.out, args.scene)
         return
-    samples = 256 * 256 * args.spp
-    ref = reference()
-    runs = {"ours": spawn("ours", args.spp)}
+    if args.scene:
+        d = json.loads(Path(args.scene).read_text())
+        width, height, depth = d["film"]["width"], d["film"]["height"], d["integrator"].get("max_depth", 8)
+        title, ref = f"{Path(args.scene).name} {width}x{height}", None
+    else:
+        width, height, depth, title, ref = 256, 256, 8, "Cornell box 256x256", reference()
+    samples = width * height * args.spp
+    names = ["ours"]
     if not args.skip_mitsuba:
         try:
             import mitsuba  # noqa: F401
 
-            for variant in ("scalar_rgb", "llvm_ad_rgb"):
-                runs[variant] = spawn(variant, args.spp)
+            names += ["scalar_rgb", "llvm_ad_rgb"]
         except ImportError:
             print("mitsuba is not installed (pip install -e '.[bench]'): ours only")
-    print(f"Cornell box 256x256, {args.spp} spp, max depth 8 ({samples / 1e6:.2f} M samples), {os.cpu_count()} CPUs")
-    if runs.get("ours") is not None:
-        print(f"ours: {runs['ours'][1]['device']}")
-    print(f"{'renderer':<44} {'wall s':>8} {'Msamples/s':>11} {'Ms/CPU-s':>9} {'RMSE vs ref':>12}")
-    for run in runs.values():
-        if run is None:
-            continue
-        image, info = run
-        rmse = float(np.sqrt(np.mean((image - ref) ** 2)))
+    import importlib.util
+
+    if importlib.util.find_spec("bpy") is None:
+        print("Blender Cycles: bpy is not installed, skipped")
+    else:
+        print("Blender Cycles: bpy is installed, but the Cycles scene converter is not written yet: skipped")
+    print(f"{title}, {args.spp} spp, max depth {depth} ({samples / 1e6:.2f} M samples), {os.cpu_count()} CPUs, {_load()}")
+    for rnd in range(args.rounds):
+        runs = {name: spawn(name, args.spp, args.scene) for name in names}  # interleaved: one round at a time
+        if runs.get("ours") is not None and rnd == 0:
+            print(f"ours: {runs['ours'][1]['device']}")
+        if ref is None:  # a scene without a stored reference: compare with Mitsuba's image
+            base = runs.get("llvm_ad_rgb") or runs.get("scalar_rgb")
+            ref_name, ref_img = ("mitsuba", base[0]) if base else ("-", None)
+        else:
+            ref_name, ref_img = "ref", ref
+        print(f"round {rnd + 1} ({_load()})")
         print(
-            f"{info['device'][:44]:<44} {info['wall']:8.2f} {samples / info['wall'] / 1e6:11.3f} "
-            f"{samples / max(info['cpu'], 1e-9) / 1e6:9.3f} {rmse:12.4f}"
+            f"{'renderer':<40} {'wall s':>7} {'Msamples/s':>10} {'Ms/CPU-s':>9} {'RMSE vs ' + ref_name:>12} "
+            f"{'prep s':>7} {'prep busy':>9} {'total s':>8} {'busy':>5}"
         )
-    ours = runs.get("ours")
-    if ours is not None:
-        print(f"work-group method: {ours[1]['work_group_method']}")
+        for run in runs.values():
+            if run is None:
+                continue
+            image, info = run
+            rmse = float(np.sqrt(np.mean((image - ref_img) ** 2))) if ref_img is not None and ref_img.shape == image.shape else float("nan")
+            print(
+                f"{info['device'][:40]:<40} {info['wall']:7.2f} {samples / info['wall'] / 1e6:10.3f} "
+                f"{samples / max(info['cpu'], 1e-9) / 1e6:9.3f} {rmse:12.4f} {info['prep']:7.2f} "
+                f"{info['prep_cpu'] / max(info['prep'], 1e-9):9.2f} {info['total']:8.2f} "
+                f"{info['total_cpu'] / max(info['total'], 1e-9):5.2f}"
+            )
+        ours = runs.get("ours")
+        if ours is None:
+            continue
+        o = ours[1]
+        print(f"work-group method: {o['work_group_method']}")
+        print(
+            f"ours: peak RSS {o['peak_rss'] / 2**20:.0f} MiB, device buffers {o['device_bytes'] / 2**20:.0f} MiB "
+            f"({o['peak_rss'] / max(o['device_bytes'], 1):.2f}x)"
+        )
         for name in ("scalar_rgb", "llvm_ad_rgb"):
             other = runs.get(name)
             if other is not None:
+                m = other[1]
                 print(
-                    f"ours / mitsuba {name}: {other[1]['wall'] / ours[1]['wall']:.2f}x samples/s (wall), "
-                    f"{other[1]['cpu'] / ours[1]['cpu']:.2f}x per CPU-second"
+                    f"ours / mitsuba {name}: {m['wall'] / o['wall']:.2f}x samples/s (wall), "
+                    f"{m['cpu'] / o['cpu']:.2f}x per CPU-second, {m['total'] / o['total']:.2f}x end to end (wall, prep + render), "
+                    f"preparation {o['prep'] / max(m['prep'], 1e-9):.2f}x Mitsuba's load time"
                 )
 
 

@@ -109,6 +109,19 @@ class SceneRenderer:
             bounds=self.geometry.bounds,
         )
 
+    def device_bytes(self) -> int:
+        """Bytes of the resident scene's device buffers (geometry and scene data)."""
+        import pyopencl as cl
+
+        seen: dict[int, int] = {}
+        for holder in (self.device_geometry, self.scene_buffers):
+            for value in vars(holder).values():
+                values = value.values() if isinstance(value, dict) else value if isinstance(value, (list, tuple)) else [value]
+                for v in values:
+                    if isinstance(v, cl.MemoryObject):
+                        seen[id(v)] = int(v.size)
+        return sum(seen.values())
+
     @property
     def can_lane(self) -> bool:
         """Whether `lane` may be used (photon mapping keeps its passes on one queue)."""
@@ -186,14 +199,22 @@ def render_frame(
     progress: Callable[[int, int], None] | None = None,
     tile_size: int | None = None,
     lanes: int = LANES,
+    timings: dict | None = None,
 ) -> tuple[Image, float]:
     """Render every tile in this process and assemble the frame: (image, seconds).
     ``lanes``: tiles in flight at once, each on its own queue and thread (the image
-    is the same for any count)."""
+    is the same for any count). ``timings``, when given, gets ``prepare_seconds``
+    (the scene made resident: meshes, BVH, uploads), ``prepare_cpu_seconds`` and ``device_bytes`` (the
+    geometry's and scene's device buffers)."""
     t0 = time.perf_counter()
     if tile_size is not None and tile_size != scene.film.tile_size:
         scene = scene.model_copy(update={"film": scene.film.model_copy(update={"tile_size": tile_size})})
+    c0 = time.process_time()
     renderer = SceneRenderer(scene, assets, device)
+    if timings is not None:
+        timings["prepare_seconds"] = renderer.prepare_seconds
+        timings["prepare_cpu_seconds"] = time.process_time() - c0  # every thread of the process
+        timings["device_bytes"] = renderer.device_bytes()
     acc = FilmAccumulator(scene.film)
     tiles = tile_grid(scene.film)
     n_lanes = max(1, min(lanes, len(tiles))) if renderer.can_lane else 1

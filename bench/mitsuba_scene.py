@@ -1,0 +1,118 @@
+"""A Mitsuba 3 scene dictionary from a clfarm scene file, for the subset the bench scenes use.
+
+``to_mitsuba(scene_path)`` reads the clfarm JSON (validated by clfarm first, so the
+values are the ones our renderer sees) and returns a dict for ``mi.load_dict``:
+
+* shapes: ``mesh`` files as Mitsuba ``ply`` / ``obj`` shapes (``face_normals``: flat
+  shading, as ours without vertex normals), ``rectangle`` as ``rectangle`` (both the
+  [-1, 1]^2 square in z = 0), ``sphere``; each shape's world transform becomes its
+  ``to_world``; a shape with ``emission`` gets an ``area`` emitter of that radiance;
+* materials: ``diffuse`` (reflectance), ``conductor`` (eta, k per RGB channel), ``mirror``
+  (Mitsuba's perfect ``conductor``), ``dielectric`` (int_ior); ``two_sided`` as ``twosided``;
+* the camera as a ``perspective`` sensor (fov on the film's larger side, as ours), the
+  film size, a ``gaussian`` reconstruction filter, ``independent`` sampler, and the path
+  integrator with the same max depth and Russian-roulette depth.
+
+Anything else raises `Unsupported` naming the field: the comparison is only made on
+scenes both renderers draw the same way.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+
+class Unsupported(ValueError):
+    pass
+
+
+def _matrix(shape) -> np.ndarray:
+    from service.scene.transforms import compose
+
+    return np.asarray(compose(shape.transform), np.float64)
+
+
+def _bsdf(m, where: str) -> dict:
+    t = m.type
+    if t == "diffuse":
+        if getattr(m, "reflectance_texture", None) is not None or not isinstance(m.reflectance, (list, tuple, float, int)):
+            raise Unsupported(f"{where}.reflectance: only constant reflectances convert")
+        r = m.reflectance
+        b: dict = {"type": "diffuse", "reflectance": {"type": "rgb", "value": list(r) if isinstance(r, (list, tuple)) else [r] * 3}}
+    elif t == "conductor":
+        b = {
+            "type": "conductor",
+            "eta": {"type": "rgb", "value": list(m.eta)},
+            "k": {"type": "rgb", "value": list(m.k)},
+            "specular_reflectance": {"type": "rgb", "value": list(m.tint)},
+        }
+    elif t == "mirror":
+        b = {"type": "conductor", "material": "none"}
+    elif t == "dielectric":
+        b = {"type": "dielectric", "int_ior": float(m.ior), "ext_ior": 1.0}
+    else:
+        raise Unsupported(f"{where}.type: {t!r} has no Mitsuba counterpart here")
+    if getattr(m, "two_sided", False):
+        b = {"type": "twosided", "bsdf": b}
+    return b
+
+
+def to_mitsuba(scene_path: str | Path) -> dict:
+    import mitsuba as mi
+
+    from service.scene import validate_scene
+
+    path = Path(scene_path)
+    scene = validate_scene(path.read_text())
+    raw = json.loads(path.read_text())
+    materials = {name: _bsdf(m, f"materials.{name}") for name, m in (scene.materials or {}).items()}
+    cam = scene.camera
+    film = scene.film
+    if film.filter.type != "gaussian":
+        raise Unsupported(f"film.filter.type: {film.filter.type!r} (the bench converts gaussian)")
+    d: dict = {
+        "type": "scene",
+        "integrator": {"type": "path", "max_depth": int(scene.integrator.max_depth), "rr_depth": int(scene.integrator.rr_depth)},
+        "sensor": {
+            "type": "perspective",
+            "fov": float(cam.fov),
+            "fov_axis": "larger",
+            "near_clip": float(cam.near),
+            "far_clip": float(cam.far),
+            "to_world": mi.ScalarTransform4f().look_at(origin=list(cam.eye), target=list(cam.target), up=list(cam.up)),
+            "film": {
+                "type": "hdrfilm",
+                "width": film.width,
+                "height": film.height,
+                "rfilter": {"type": "gaussian", "stddev": float(film.filter.sigma)},
+            },
+            "sampler": {"type": "independent", "sample_count": int(scene.integrator.spp)},
+        },
+    }
+    for i, shape in enumerate(scene.shapes):
+        where = f"shapes[{i}]"
+        m = shape.material
+        bsdf = materials[m] if isinstance(m, str) else _bsdf(m, f"{where}.material")
+        to_world = mi.ScalarTransform4f(_matrix(shape).tolist())
+        if shape.type == "mesh":
+            if shape.file is None:
+                raise Unsupported(f"{where}: only mesh files convert")
+            fmt = shape.format or Path(shape.file).suffix.lstrip(".")
+            s: dict = {"type": fmt, "filename": str((path.parent / shape.file).resolve()), "face_normals": True}
+        elif shape.type == "rectangle":
+            s = {"type": "rectangle"}
+        elif shape.type == "sphere":
+            s = {"type": "sphere", "center": list(shape.center), "radius": float(shape.radius)}
+        else:
+            raise Unsupported(f"{where}.type: {shape.type!r} (the bench converts mesh, rectangle, sphere)")
+        s["to_world"] = to_world
+        s["bsdf"] = bsdf
+        if getattr(shape, "emission", None) is not None:
+            s["emitter"] = {"type": "area", "radiance": {"type": "rgb", "value": list(shape.emission)}}
+        d[raw["shapes"][i].get("name") or f"shape{i}"] = s
+    if scene.lights:
+        raise Unsupported("lights: the bench converts emissive shapes only")
+    return d
