@@ -47,3 +47,19 @@ def test_photon_mapping_stays_on_one_lane():
     assert not r.can_lane
     with pytest.raises(ValueError, match="one lane"):
         r.lane()
+
+
+def test_the_resident_scene_keeps_no_host_copy_of_the_bvh_and_reports_its_buffers():
+    """After the upload the BVH lives on the device only (on PoCL that is host memory:
+    a second copy would double a mesh scene's largest buffers); render_frame reports
+    the preparation and the device buffers' size."""
+    sc = make_scene(16)
+    r = SceneRenderer(sc)
+    assert r.geometry.bvh.nodes.size == 0 and r.geometry.bvh.prims.size == 0 and r.geometry.host_dropped
+    with pytest.raises(RuntimeError, match="dropped"):
+        r.geometry.upload(r.device)
+    assert r.device_bytes() >= r.device_geometry.nbytes > 0
+    timings: dict = {}
+    render_frame(sc, timings=timings)
+    assert timings["device_bytes"] == r.device_bytes()
+    assert timings["prepare_seconds"] > 0 and timings["prepare_cpu_seconds"] > 0

@@ -114,6 +114,7 @@ class GeometryBuffers:
     bounds: np.ndarray  # (2, 3) world AABB of everything (zeros when empty)
     build_seconds: float  # host BVH build, including input checks and conversion
     parallelograms: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int32))  # (k, 2) triangle pairs
+    host_dropped: bool = False  # drop_host_buffers() was called: the BVH lives on the device only
 
     @classmethod
     def build(cls, triangles: np.ndarray, spheres: np.ndarray, parallelograms: np.ndarray | None = None, **bvh_options) -> GeometryBuffers:
@@ -147,8 +148,9 @@ class GeometryBuffers:
         hi = np.full(3, -np.inf, np.float32)
         if len(tris):
             flat = tris.reshape(-1, 3)
-            lo = np.minimum(lo, flat.min(axis=0))
-            hi = np.maximum(hi, flat.max(axis=0))
+            # per column: a (n, 3) reduction along axis 0 runs 3-long inner loops (~13x slower)
+            lo = np.minimum(lo, np.array([flat[:, a].min() for a in range(3)], np.float32))
+            hi = np.maximum(hi, np.array([flat[:, a].max() for a in range(3)], np.float32))
         if len(sph):
             r = np.abs(sph[:, 3:4])
             lo = np.minimum(lo, (sph[:, :3] - r).min(axis=0))
@@ -176,8 +178,18 @@ class GeometryBuffers:
         (empty for the default packet width)."""
         return () if self.bvh.packet_width == 8 else (f"-DGEOM_PACKET_W={self.bvh.packet_width}",)
 
+    def drop_host_buffers(self) -> None:
+        """Free the host copies of the BVH buffers once they are on the device (a CPU
+        device holds its own copy: keeping both doubles the largest buffers of a mesh
+        scene). `upload` refuses afterwards; the statistics and bounds stay."""
+        self.bvh.nodes = self.bvh.prims = np.zeros(0, np.float32)
+        self.host_dropped = True
+
     def upload(self, device) -> DeviceGeometry:
         import pyopencl as cl
+
+        if self.host_dropped:
+            raise RuntimeError("the host BVH buffers were dropped after the first upload")
 
         # the kernels load node rows and packets as aligned float8 vectors
         if int(device.device.mem_base_addr_align) < 256:

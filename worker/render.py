@@ -73,6 +73,7 @@ class SceneRenderer:
         cs = self.compiled
         self.geometry = GeometryBuffers.build(cs.triangles, cs.spheres, parallelograms=cs.parallelograms)
         self.device_geometry = self.geometry.upload(self.device)
+        self.geometry.drop_host_buffers()  # the device (host memory, on PoCL) has them now
         self.scene_buffers = SceneBuffers(self.device, cs)
         self.max_tile = scene.film.tile_size
         # PoCL spends ~0.7 ms per enqueue: passes get at least MIN_PASS_ITEMS samples
