@@ -183,3 +183,10 @@ def test_ply_face_indices_out_of_range_are_refused():
     v, q, _, _ = grid(3)
     with pytest.raises(MeshFileError, match="out of range"):
         load_mesh(ply_bytes(v, q + 100), "ply")
+
+
+def test_obj_numbers_at_the_end_of_the_file_without_a_newline():
+    data = b"v 0 0 0\r\nv 1 0 0\r\nv 0 1 0\r\nv 1 1 1\r\nf -4 -3 -2\r\nf 2 4 3"
+    ours = load_mesh(data, "obj")
+    assert ours.faces.tolist() == [[0, 1, 2], [1, 3, 2]]
+    np.testing.assert_allclose(corners(ours), corners(general(data, "obj")))

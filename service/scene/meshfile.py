@@ -183,6 +183,37 @@ def _numbers(body: bytes) -> np.ndarray:
             raise MeshFileError(f"cannot parse OBJ mesh: a number does not parse ({e})") from None
 
 
+def _integers(body: bytes) -> np.ndarray:
+    """Every whitespace-separated integer of ``body`` (int64), by digit arithmetic in numpy
+    (strtod per token is most of an OBJ's parse time), or MeshFileError."""
+    arr = np.frombuffer(body, np.uint8)
+    ws = _WS[arr]
+    starts = _token_starts(arr)
+    if len(starts) == 0:
+        return np.zeros(0, np.int64)
+    end = ws.copy()
+    end[:-1] = ~ws[:-1] & ws[1:]
+    end[-1] = not ws[-1]
+    ends = np.flatnonzero(end) + 1  # one past each token's last byte
+    sign = arr[starts] == ord("-")
+    first = starts + (sign | (arr[starts] == ord("+")))
+    if (ends - first > 15).any() or (ends <= first).any():
+        raise MeshFileError("cannot parse OBJ mesh: a face index is not an integer")
+    # right-aligned digit columns, one pass per digit position (a token is <= 15 digits)
+    width = int((ends - first).max())
+    value = np.zeros(len(starts), np.int64)
+    bad = np.zeros(len(starts), bool)
+    for j in range(width):
+        pos = ends - width + j
+        ok = pos >= first
+        digit = arr[np.where(ok, pos, 0)].astype(np.int64) - ord("0")
+        bad |= ok & ((digit < 0) | (digit > 9))
+        value = np.where(ok, value * 10 + digit, value)
+    if bad.any():
+        raise MeshFileError("cannot parse OBJ mesh: a face index is not an integer")
+    return np.where(sign, -value, value)
+
+
 def _token_starts(arr: np.ndarray) -> np.ndarray:
     """Byte positions where a whitespace-separated token starts."""
     ws = _WS[arr]
@@ -193,7 +224,7 @@ def _token_starts(arr: np.ndarray) -> np.ndarray:
 
 def _obj_lines(data: bytes):
     """Line starts, ends and kinds ('v', 'vt', 'vn', 'f', other) of an OBJ file."""
-    buf = np.frombuffer(data, np.uint8)
+    buf = np.frombuffer(data if data.endswith(b"\n") else data + b"\n", np.uint8)
     nl = np.flatnonzero(buf == 10)
     starts = np.concatenate([[0], nl + 1])
     ends = np.concatenate([nl, [len(buf)]])
@@ -212,20 +243,16 @@ def _obj_lines(data: bytes):
 
 
 def _body(buf: np.ndarray, starts: np.ndarray, ends: np.ndarray, mask: np.ndarray, skip: int) -> tuple[bytes, int]:
-    """The lines of ``mask`` without their first ``skip`` bytes, each ending in a newline."""
-    s, e = starts[mask] + skip, ends[mask]
-    n = len(s)
+    """The lines of ``mask`` without their first ``skip`` bytes, each ending in a newline
+    (``buf`` ends in one: `_obj_lines` sees to it)."""
+    n = int(mask.sum())
     if n == 0:
         return b"", 0
-    lengths = np.maximum(e - s, 0)
-    take = np.repeat(s - np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths) + np.arange(int(lengths.sum()))
-    out = np.empty(int(lengths.sum()) + n, np.uint8)
-    pos = np.cumsum(lengths + 1) - 1  # each line's newline
-    keep = np.ones(len(out), bool)
-    keep[pos] = False
-    out[keep] = buf[take]
-    out[pos] = 10
-    return out.tobytes(), n
+    keep = np.repeat(mask, ends - starts + 1)[: len(buf)]  # every byte of the lines, newlines included
+    first = starts[mask]
+    for j in range(skip):
+        keep[first + j] = False
+    return buf[keep].tobytes(), n
 
 
 def _per_line_tokens(body: bytes, n_lines: int) -> tuple[np.ndarray, np.ndarray]:
@@ -270,10 +297,10 @@ def _obj_fast(data: bytes) -> MeshData:
     k = int(per_token[0]) + 1 if len(ts) else 1
     if (per_token != k - 1).any() or k > 3:
         raise _Unsupported  # corners of several layouts (v, v/t, v//n, v/t/n) in one file
-    flat = _numbers(body.replace(b"//", b"/0/").replace(b"/", b" "))
-    if len(flat) != len(ts) * k or not np.array_equal(flat, np.round(flat)):
+    flat = _integers(body.replace(b"//", b"/0/").replace(b"/", b" "))
+    if len(flat) != len(ts) * k:
         raise MeshFileError("cannot parse OBJ mesh: a face index is not an integer")
-    idx = flat.reshape(-1, k).astype(np.int64)  # one row per corner: v [t [n]], 1-based, 0: absent
+    idx = flat.reshape(-1, k)  # one row per corner: v [t [n]], 1-based, 0: absent
     # negative indices count back from the last element defined before the face's line
     line_f = np.repeat(np.arange(n_f), corners)
     before = [np.cumsum(kinds[name])[fmask][line_f] for name in ("v", "vt", "vn")[:k]]
