@@ -1,8 +1,8 @@
 """Rendering a scene on this process's device: `SceneRenderer` and `render_frame`.
 
 A `SceneRenderer` makes one scene resident: meshes are loaded and put in
-world space, the BVH is built and every buffer is uploaded once, in the
-constructor; `render_tile` then only launches kernels. A tile is rendered in
+world space, the BVH is built (on a thread of its own, while the scene buffers
+upload) and every buffer is uploaded once, in the constructor; `render_tile` then only launches kernels. A tile is rendered in
 sample passes (``samples_per_pass`` samples per pixel each) so that a worker
 can check for cancellation and renew its lease between passes.
 
@@ -71,10 +71,14 @@ class SceneRenderer:
         self.samples_per_pass = samples_per_pass or get_settings().samples_per_pass
         self.compiled = compile_scene(scene, assets)
         cs = self.compiled
-        self.geometry = GeometryBuffers.build(cs.triangles, cs.spheres, parallelograms=cs.parallelograms)
+        # The BVH builds (in C, without the GIL, on its own threads) while this thread
+        # uploads the scene buffers, which need only the compiled scene.
+        with ThreadPoolExecutor(1, thread_name_prefix="clfarm-bvh") as pool:
+            build = pool.submit(GeometryBuffers.build, cs.triangles, cs.spheres, parallelograms=cs.parallelograms)
+            self.scene_buffers = SceneBuffers(self.device, cs)
+            self.geometry = build.result()
         self.device_geometry = self.geometry.upload(self.device)
         self.geometry.drop_host_buffers()  # the device (host memory, on PoCL) has them now
-        self.scene_buffers = SceneBuffers(self.device, cs)
         self.max_tile = scene.film.tile_size
         # PoCL spends ~0.7 ms per enqueue: passes get at least MIN_PASS_ITEMS samples
         # (32 spp for a 32x32 tile, ~12 ms of the path tracer on one core here), which
