@@ -146,12 +146,12 @@ def write_ply(path, vertices: np.ndarray, faces: np.ndarray) -> None:
         out.write(f.tobytes())
 
 
-MESHES = {
+MESHES: dict[str, tuple] = {
     "sphere": (displaced_sphere, [{"scale": 0.75}, {"translate": [0.0, -0.25, 0.0]}]),
     "statue": (statue, [{"scale": 0.85}, {"translate": [0.0, -0.15, 0.0]}]),
     "terrain": (terrain_mesh, [{"rotate_x": -90}, {"scale": 0.95}, {"translate": [0.0, -0.9, 0.0]}]),
 }
-MATERIALS = {
+MATERIALS: dict[str, dict] = {
     "diffuse": {"type": "diffuse", "reflectance": [0.7, 0.7, 0.7]},
     "glossy": {"type": "conductor"},  # the default eta, k: gold-like, smooth
 }

@@ -73,9 +73,12 @@ def to_mitsuba(scene_path: str | Path) -> dict:
     film = scene.film
     if film.filter.type != "gaussian":
         raise Unsupported(f"film.filter.type: {film.filter.type!r} (the bench converts gaussian)")
+    integ = scene.integrator
+    if integ.type != "path":
+        raise Unsupported(f"integrator.type: {integ.type!r} (the bench converts path)")
     d: dict = {
         "type": "scene",
-        "integrator": {"type": "path", "max_depth": int(scene.integrator.max_depth), "rr_depth": int(scene.integrator.rr_depth)},
+        "integrator": {"type": "path", "max_depth": int(integ.max_depth), "rr_depth": int(integ.rr_depth)},
         "sensor": {
             "type": "perspective",
             "fov": float(cam.fov),
@@ -110,8 +113,9 @@ def to_mitsuba(scene_path: str | Path) -> dict:
             raise Unsupported(f"{where}.type: {shape.type!r} (the bench converts mesh, rectangle, sphere)")
         s["to_world"] = to_world
         s["bsdf"] = bsdf
-        if getattr(shape, "emission", None) is not None:
-            s["emitter"] = {"type": "area", "radiance": {"type": "rgb", "value": list(shape.emission)}}
+        emission = getattr(shape, "emission", None)
+        if emission is not None:
+            s["emitter"] = {"type": "area", "radiance": {"type": "rgb", "value": list(emission)}}
         d[raw["shapes"][i].get("name") or f"shape{i}"] = s
     if scene.lights:
         raise Unsupported("lights: the bench converts emissive shapes only")

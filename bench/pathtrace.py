@@ -130,7 +130,7 @@ def run_ours(spp: int, scene_path: str | None = None) -> tuple[np.ndarray, dict]
     image, _ = render_frame(scene, assets, timings=timings)
     wall, cpu = time.perf_counter() - t0, _cpu() - c0
     prep, prep_cpu = timings["prepare_seconds"], timings["prepare_cpu_seconds"]
-    info = {"device": default_device().description(), "work_group_method": os.environ.get("POCL_WORK_GROUP_METHOD", "default")}
+    info: dict = {"device": default_device().description(), "work_group_method": os.environ.get("POCL_WORK_GROUP_METHOD", "default")}
     info |= {"prep": prep, "prep_cpu": prep_cpu, "total": wall, "total_cpu": cpu, "wall": wall - prep, "cpu": cpu - prep_cpu}
     info |= {"peak_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024, "device_bytes": timings["device_bytes"]}
     return image.rgba[..., :3], info
@@ -157,7 +157,7 @@ def run_mitsuba(variant: str, spp: int, scene_path: str | None = None) -> tuple[
     prep, prep_cpu = time.perf_counter() - t0, _cpu() - c0
     image = np.array(mi.render(scene, spp=spp), dtype=np.float32)
     wall, cpu = time.perf_counter() - t0, _cpu() - c0
-    info = {"device": f"mitsuba {mi.__version__} {variant}", "prep": prep, "prep_cpu": prep_cpu, "total": wall, "total_cpu": cpu}
+    info: dict = {"device": f"mitsuba {mi.__version__} {variant}", "prep": prep, "prep_cpu": prep_cpu, "total": wall, "total_cpu": cpu}
     info |= {"wall": wall - prep, "cpu": cpu - prep_cpu, "peak_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}
     return image[..., :3], info
 
@@ -229,9 +229,11 @@ def main() -> None:
         print("Blender Cycles: bpy is installed, but the Cycles scene converter is not written yet: skipped")
     print(f"{title}, {args.spp} spp, max depth {depth} ({samples / 1e6:.2f} M samples), {os.cpu_count()} CPUs, {_load()}")
     for rnd in range(args.rounds):
-        runs = {name: spawn(name, args.spp, args.scene) for name in names}  # interleaved: one round at a time
-        if runs.get("ours") is not None and rnd == 0:
-            print(f"ours: {runs['ours'][1]['device']}")
+        # interleaved: every renderer once per round
+        runs: dict[str, tuple[np.ndarray, dict] | None] = {name: spawn(name, args.spp, args.scene) for name in names}
+        first = runs.get("ours")
+        if first is not None and rnd == 0:
+            print(f"ours: {first[1]['device']}")
         if ref is None:  # a scene without a stored reference: compare with Mitsuba's image
             base = runs.get("llvm_ad_rgb") or runs.get("scalar_rgb")
             ref_name, ref_img = ("mitsuba", base[0]) if base else ("-", None)

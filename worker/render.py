@@ -241,9 +241,9 @@ def render_frame(
         for k, share in enumerate(shares):
             for j, res in enumerate(share.result()):
                 results[k + j * n_lanes] = res
-    for i, res in enumerate(results):  # grid order: the frame's float sums do not depend on the lanes
-        assert res is not None
-        acc.add(res)
+    for i, done in enumerate(results):  # grid order: the frame's float sums do not depend on the lanes
+        assert done is not None
+        acc.add(done)
         if progress is not None:
             progress(i + 1, len(tiles))
     return acc.image(), time.perf_counter() - t0
