@@ -300,17 +300,19 @@ def luminance(rgb) -> float:
 def _shape_triangles(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
     """(n, 3, 3) object-space triangles, optional (n, 3, 3) vertex normals, (n, 3, 2) vertex (u, v)."""
     if needs_tessellation(shape):  # smooth shapes, terrains, quads and subdivision: worker/tessellation
-        v, f, n, uv = tessellate_shape(shape, scene)
-        return v[f], n[f], uv[f]
+        tv, tf, tn, tuv = tessellate_shape(shape, scene)
+        return tv[tf], tn[tf], tuv[tf]
     if isinstance(shape, Mesh):
+        n: np.ndarray | None
+        uv: np.ndarray | None
         if shape.vertices is not None:
             v = np.asarray(shape.vertices, np.float64)
             f = np.asarray(shape.indices, np.int64)
             n = np.asarray(shape.normals, np.float64) if shape.normals is not None else None
             uv = np.asarray(shape.uvs, np.float64) if shape.uvs is not None else None
         else:
-            data = assets.file_bytes(shape.file) if shape.file else assets.asset_bytes(shape.asset)
-            mesh = load_mesh(data, shape.format)
+            assert shape.format is not None  # the contract fills it in from the file's suffix
+            mesh = load_mesh(assets.source_bytes(shape.file, shape.asset), shape.format)
             v, f, n, uv = mesh.vertices, mesh.faces, mesh.normals, mesh.uvs
         uvs = uv[f] if uv is not None else np.zeros((len(f), 3, 2))
         return v[f], (n[f] if n is not None else None), uvs
@@ -367,7 +369,7 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
         emission = -1
         flags = PRIM_FLAG_EMIT_TWO_SIDED if shape.emission_two_sided else 0
         flags |= PRIM_FLAG_TEXTURED if textured[mat] else 0
-        if shape.is_emitter():
+        if shape.is_emitter() and shape.emission is not None:
             emission = len(emissions)
             emissions.append(shape.emission)
         if isinstance(shape, Sphere):
@@ -376,13 +378,13 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
             sphere_info.append((mat, -1, emission, flags | (PRIM_FLAG_FLIPPED if shape.flip_normals else 0)))
             continue
         tris, nrms, uvs = _shape_triangles(shape, assets, scene)
-        m = shape.matrix()
-        world = transform_points(m, tris.reshape(-1, 3)).reshape(-1, 3, 3)
+        matrix = shape.matrix()
+        world = transform_points(matrix, tris.reshape(-1, 3)).reshape(-1, 3, 3)
         normals = None
         if nrms is not None:
-            normals = transform_normals(m, nrms.reshape(-1, 3)).reshape(-1, 3, 3)
+            normals = transform_normals(matrix, nrms.reshape(-1, 3)).reshape(-1, 3, 3)
         # A mirroring transform reverses the winding; swap to keep the front side where M sends it.
-        flip = (np.linalg.det(m[:3, :3]) < 0) != shape.flip_normals
+        flip = (np.linalg.det(matrix[:3, :3]) < 0) != shape.flip_normals
         if flip:
             world = world[:, [0, 2, 1]]
             uvs = uvs[:, [0, 2, 1]]

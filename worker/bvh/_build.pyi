@@ -14,5 +14,6 @@ def build(
     packet_cost: float = 1.0,
     pairs: np.ndarray | None = None,
     small_tree: int = 0,
+    threads: int = 1,
 ) -> dict[str, Any]:
     """``nodes`` and ``prims`` (bytearray of float32), ``root`` and the build's counters (int)."""
