@@ -23,7 +23,7 @@ level:
 * API CPU ms/tile: user + system CPU of the API process(es) (from
   /proc/PID/stat) over the run, per tile;
 * Redis ops/tile: the calls of every command in INFO commandstats over the
-  run, per tile (the largest ones named). Redis counts the ``redis.call``s
+  run, per tile (the largest ones named). Redis counts the commands
   inside a Lua script as commands too, so the EVALSHA column (script runs:
   client round trips of the queue protocol) says how many of them came as
   scripts; and Redis CPU ms/tile (INFO cpu);

@@ -1,4 +1,5 @@
-// Blinn-Phong glossy (the notes' model, energy-normalised):
+// Blinn-Phong glossy, energy-normalised (Blinn 1977; the (n+8)/(8 pi) normalisation of
+// Akenine-Moller et al., Real-Time Rendering, 4th ed., §9.8):
 //   f = kd/pi + ks (n+8)/(8 pi) (N.H)^n,   H = (wo + wi)/|wo + wi|
 // m.c0 = kd, m.c1 = ks, m.p0 = n. Sampling picks the glossy lobe with
 // probability lum(ks)/(lum(kd)+lum(ks)), draws H from (n+1)/(2 pi) cos^n(theta_h)

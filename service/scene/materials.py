@@ -1,8 +1,8 @@
 """Surface materials (BSDFs). Emission is not a material: it belongs to a shape.
 
 * ``diffuse``      Lambertian, f = ρ/π; importance-sampled by a cosine-weighted hemisphere.
-* ``blinn_phong``  f = kd/π + ks·(n+8)/(8π)·(N·H)^n (energy-normalised Blinn-Phong of the
-                   notes); samples the half vector from (n+1)/(2π)·cos^n θ_h, or the diffuse
+* ``blinn_phong``  f = kd/π + ks·(n+8)/(8π)·(N·H)^n (energy-normalised Blinn-Phong: Real-Time
+                   Rendering, 4th ed., §9.8); samples the half vector from (n+1)/(2π)·cos^n θ_h, or the diffuse
                    lobe, chosen by the lobes' weights. kd + ks must not exceed 1 per channel.
 * ``mirror``       ideal specular reflection scaled by ``reflectance``.
 * ``conductor``    ideal specular reflection with the Fresnel reflectance of a metal of
