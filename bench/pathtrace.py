@@ -260,10 +260,9 @@ def main() -> None:
             continue
         o = ours[1]
         print(f"work-group method: {o['work_group_method']}")
-        print(
-            f"ours: peak RSS {o['peak_rss'] / 2**20:.0f} MiB, device buffers {o['device_bytes'] / 2**20:.0f} MiB "
-            f"({o['peak_rss'] / max(o['device_bytes'], 1):.2f}x)"
-        )
+        # The ratio means something for mesh-heavy scenes; a scene of a few primitives has next to no buffers.
+        ratio = f" ({o['peak_rss'] / o['device_bytes']:.2f}x)" if o["device_bytes"] >= 2**20 else ""
+        print(f"ours: peak RSS {o['peak_rss'] / 2**20:.0f} MiB, device buffers {o['device_bytes'] / 2**20:.1f} MiB{ratio}")
         for name in ("scalar_rgb", "llvm_ad_rgb"):
             other = runs.get(name)
             if other is not None:
