@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from service.scene import validate_scene
+from tests.image_blocks import blocks
 from tests.scenes import cornell_path
 from worker.render import render_frame
 
@@ -27,11 +28,6 @@ def read_reference() -> np.ndarray:
 
     buf = oiio.ImageBuf(str(REFERENCE))
     return np.asarray(buf.get_pixels(oiio.FLOAT), np.float64)[..., :3]
-
-
-def blocks(a: np.ndarray, k: int) -> np.ndarray:
-    h, w, c = a.shape
-    return a.reshape(h // k, k, w // k, k, c).mean(axis=(1, 3))
 
 
 @pytest.fixture(scope="module")

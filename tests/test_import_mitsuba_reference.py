@@ -19,6 +19,7 @@ import pytest
 
 from service.importers import Options, import_path
 from service.scene import validate_scene
+from tests.image_blocks import blocks
 from worker.assets import AssetSource
 from worker.render import render_frame
 
@@ -32,11 +33,6 @@ def _reference(name: str) -> np.ndarray:
 
     buf = oiio.ImageBuf(str(FOLDER / f"{name}.exr"))
     return np.asarray(buf.get_pixels(oiio.FLOAT), np.float64)[..., :3]
-
-
-def _blocks(a: np.ndarray, k: int) -> np.ndarray:
-    h, w, c = a.shape
-    return a[: h // k * k, : w // k * k].reshape(h // k, k, w // k, k, c).mean(axis=(1, 3))
 
 
 @pytest.fixture(scope="module", params=SCENES)
@@ -60,7 +56,7 @@ def test_channel_means_agree(ours_and_reference):
 
 def test_16x16_block_errors_are_noise_sized(ours_and_reference):
     name, ours, ref, _ = ours_and_reference
-    bo, br = _blocks(ours, 16), _blocks(ref, 16)
+    bo, br = blocks(ours, 16), blocks(ref, 16)
     rel = np.abs(bo - br) / (br + 0.05)
     assert rel.mean() < 0.005, f"{name}: mean relative error of 16x16 blocks {rel.mean():.4f}"
     assert rel.max() < 0.04, f"{name}: worst 16x16 block {rel.max():.4f}"

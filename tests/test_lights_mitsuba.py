@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 from service.scene import validate_scene
+from tests.image_blocks import blocks
 from worker.assets import AssetSource
 from worker.render import render_frame
 
@@ -32,11 +33,6 @@ def read_exr(path: Path) -> np.ndarray:
     import OpenImageIO as oiio
 
     return np.asarray(oiio.ImageBuf(str(path)).get_pixels(oiio.FLOAT), np.float64)[..., :3]
-
-
-def blocks(a: np.ndarray, k: int) -> np.ndarray:
-    h, w, c = a.shape
-    return a.reshape(h // k, k, w // k, k, c).mean(axis=(1, 3))
 
 
 @pytest.fixture(scope="module", params=NAMES)

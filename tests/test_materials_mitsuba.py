@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from service.scene import validate_scene
+from tests.image_blocks import blocks
 from worker.render import render_frame
 
 DATA = Path(__file__).with_name("data") / "materials"
@@ -31,11 +32,6 @@ def read_exr(path: Path) -> np.ndarray:
 
     buf = oiio.ImageBuf(str(path))
     return np.asarray(buf.get_pixels(oiio.FLOAT), np.float64)[..., :3]
-
-
-def blocks(a: np.ndarray, k: int) -> np.ndarray:
-    h, w, c = a.shape
-    return a.reshape(h // k, k, w // k, k, c).mean(axis=(1, 3))
 
 
 @pytest.fixture(scope="module", params=CASES)

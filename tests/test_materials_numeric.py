@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 
 from service.scene import validate_scene
+from tests.image_blocks import blocks
 from worker.render import render_frame
 
 SIZE, FOV, EYE, RADIUS = 64, 40.0, np.array([0.0, 0.6, 3.4]), 1.0
@@ -148,11 +149,6 @@ def reference_image(brdf, m) -> np.ndarray:
     px = np.stack([np.interp(mu_o, mus, table[:, c]) for c in range(3)], -1)
     px = np.where(hit[..., None], px, 1.0)
     return px.reshape(SIZE, k, SIZE, k, 3).mean(axis=(1, 3))
-
-
-def blocks(a: np.ndarray, k: int) -> np.ndarray:
-    h, w, c = a.shape
-    return a.reshape(h // k, k, w // k, k, c).mean(axis=(1, 3))
 
 
 @pytest.fixture(scope="module", params=sorted(CASES))
