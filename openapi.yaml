@@ -1110,7 +1110,7 @@ paths:
         description: resume after this event; one past the job's last event starts afresh, with a snapshot
       responses:
         '200':
-          description: snapshot, state, stage, tile, photon, progress, takeover, error, blocklisted, retry
+          description: snapshot, state, stage, preparing, tile, photon, progress, takeover, error, blocklisted, retry
           content:
             text/event-stream: {}
         '401':
@@ -1503,8 +1503,8 @@ components:
           anyOf:
           - $ref: '#/components/schemas/JobStage'
           - type: 'null'
-          description: 'photons: the photon pass runs and the gather tiles wait; gather: the tiles of a photon job; tiles:
-            any other job'
+          description: 'preparing: the first workers prepare the scene (meshes, BVH, programs) and no task has rendered yet;
+            photons: the photon pass runs and the gather tiles wait; gather: the tiles of a photon job; tiles: any other job'
         photon_counts:
           anyOf:
           - $ref: '#/components/schemas/TileCounts'
@@ -1631,6 +1631,7 @@ components:
     JobStage:
       type: string
       enum:
+      - preparing
       - photons
       - gather
       - tiles
@@ -1719,7 +1720,15 @@ components:
           - type: number
           - type: 'null'
           title: Progress
-          description: fraction of the samples done, while rendering
+          description: 'while rendering: the fraction of the samples done; while preparing: of the preparation''s steps begun
+            before this one'
+        phase:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Phase
+          description: 'what its worker does now: preparing:scene (meshes, textures), preparing:bvh (BVH build and upload),
+            preparing:programs (kernel builds), sampling'
         pass_index:
           type: integer
           title: Pass Index
@@ -1894,7 +1903,15 @@ components:
           - type: number
           - type: 'null'
           title: Progress
-          description: fraction of the samples done, while rendering
+          description: 'while rendering: the fraction of the samples done; while preparing: of the preparation''s steps begun
+            before this one'
+        phase:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Phase
+          description: 'what its worker does now: preparing:scene (meshes, textures), preparing:bvh (BVH build and upload),
+            preparing:programs (kernel builds), sampling'
       type: object
       required:
       - index

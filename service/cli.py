@@ -213,6 +213,9 @@ def _watch(client, job_id: str, quiet: bool = False) -> dict:
                     photon_bar(data["photon_counts"]["done"], data["photon_counts"]["total"])
             elif kind == "progress":
                 bar.update(task, total=data["total"], completed=data["done"])
+            elif kind == "preparing":
+                where = _task_name(data)
+                bar.update(task, description=f"{job_id} preparing the scene: {data.get('phase')} ({where}, {data.get('worker')})")
             elif kind == "photon" and data.get("state") == "done":
                 photon_bar(data["done"], data["total"])
             elif kind == "stage":

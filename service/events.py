@@ -7,7 +7,9 @@ reported that did not happen): ``state`` (``{state, previous}``), ``tile``
 ``total``), ``photon`` (the same for a photon task of a photon-mapping job,
 ``{kind, task, state, worker, ...}``), ``stage`` (``{stage, kind, tasks}``
 when a job's next stage of tasks is released, e.g. from ``photons`` to
-``gather``), ``takeover``, ``error``, ``blocklisted`` and ``retry``. This
+``gather``), ``preparing`` (``{tile, worker, step, steps, phase}``: a worker
+began a step of preparing the scene for that task: ``scene``, ``bvh``,
+``programs``), ``takeover``, ``error``, ``blocklisted`` and ``retry``. This
 module turns them into SSE messages: the id is the stream entry id, so a
 client that reconnects with ``Last-Event-ID`` resumes exactly where it left
 off; a ``progress`` message follows every finished tile; a fresh connection

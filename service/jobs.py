@@ -18,7 +18,10 @@ per chunk of photons per pass), which move through the same states. A kind
 can wait on another: the gather tiles of a photon job start ``waiting`` and
 are queued at once when the last photon task is done. The job's ``stage``
 says which is running: ``photons`` (the photon pass), then ``gather``; a job
-without dependencies is in stage ``tiles`` throughout.
+without dependencies is in stage ``tiles`` throughout. Before any of that,
+while the first workers to claim its tasks prepare the scene (meshes, BVH,
+kernel programs) and nothing has rendered yet, a running job's stage reads
+``preparing``; each such task's ``phase`` says which step it is at.
 """
 
 from __future__ import annotations
@@ -57,6 +60,7 @@ MIN_PRIORITY, MAX_PRIORITY, DEFAULT_PRIORITY = 0, 100, 50
 
 
 class JobStage(str, Enum):
+    preparing = "preparing"
     photons = "photons"
     gather = "gather"
     tiles = "tiles"
@@ -71,7 +75,15 @@ class TileInfo(BaseModel):
     seconds: float | None = Field(default=None, description="render time on the worker")
     started_at: float | None = Field(default=None, description="when the latest claim began, seconds since the epoch")
     finished_at: float | None = Field(default=None, description="when it was done or failed, seconds since the epoch")
-    progress: float | None = Field(default=None, description="fraction of the samples done, while rendering")
+    progress: float | None = Field(
+        default=None,
+        description="while rendering: the fraction of the samples done; while preparing: of the preparation's steps begun before this one",
+    )
+    phase: str | None = Field(
+        default=None,
+        description="what its worker does now: preparing:scene (meshes, textures), preparing:bvh (BVH build and upload), "
+        "preparing:programs (kernel builds), sampling",
+    )
 
 
 class PhotonTaskInfo(TileInfo):
@@ -106,7 +118,8 @@ class Job(BaseModel):
     counts: TileCounts = Field(description="tiles by state")
     stage: JobStage | None = Field(
         default=None,
-        description="photons: the photon pass runs and the gather tiles wait; gather: the tiles of a photon job; tiles: any other job",
+        description="preparing: the first workers prepare the scene (meshes, BVH, programs) and no task has rendered yet; "
+        "photons: the photon pass runs and the gather tiles wait; gather: the tiles of a photon job; tiles: any other job",
     )
     photon_counts: TileCounts | None = Field(default=None, description="photon tasks by state (photon jobs only)")
     created_at: float = Field(description="when it was submitted, seconds since the epoch")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 
@@ -218,3 +219,28 @@ def test_an_assembly_whose_api_died_is_handed_to_exactly_one_api_again(queue):
     assert queue.complete("asm000", 0, again.fence, "w2", 0.1)[0] == "finalize"
     assert queue.finish_assembly("asm000", 2.0)
     assert queue.get_job("asm000").state == "done" and queue.recover_assembly() == []
+
+
+def test_preparation_steps_show_as_the_preparing_stage_until_a_sample_is_rendered(queue):
+    queue.submit("prep00", priority=50, tiles=2, fields=FIELDS)
+    alive(queue, "w1", "w2")
+    a, _ = queue.claim("w1")
+    b, _ = queue.claim("w2")
+    assert a is not None and b is not None
+    assert queue.get_job("prep00").stage == "tiles"  # claimed, nothing reported yet
+    assert queue.renew("w1", a, "prep:1/3:bvh") == "ok"
+    job = queue.get_job("prep00")
+    assert job.stage == "preparing"
+    assert job.tiles is not None and job.tiles[a.tile].phase == "preparing:bvh" and job.tiles[a.tile].progress == 1 / 3
+    assert queue.renew("w1", a, "prep:1/3:bvh") == "ok"  # the same step again: no second event
+    assert queue.renew("w2", b, "prep:0/3:scene") == "ok"
+    events = [json.loads(f["data"]) for _, f in queue.r.xrange("clfarm:job:prep00:events") if f["type"] == "preparing"]
+    assert events == [
+        {"tile": a.tile, "worker": "w1", "step": 1, "steps": 3, "phase": "bvh"},
+        {"tile": b.tile, "worker": "w2", "step": 0, "steps": 3, "phase": "scene"},
+    ]
+    assert queue.renew("w1", a, "4/16") == "ok"  # w1 renders: the job is past preparing, w2 still prepares
+    job = queue.get_job("prep00")
+    assert job.stage == "tiles" and job.tiles is not None
+    assert job.tiles[a.tile].phase == "sampling" and job.tiles[a.tile].progress == 0.25
+    assert job.tiles[b.tile].phase == "preparing:scene"

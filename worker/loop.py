@@ -301,13 +301,22 @@ class Worker:
             cur.lost.set()
 
     # -- one task ---------------------------------------------------------------------------
-    def _build(self, job_id: str, keep_trying):
+    def _build(self, job_id: str, keep_trying, cur: _InFlight):
         from .render import SceneRenderer
+
+        def on_prepare(phase: str, step: int, steps: int) -> None:
+            # Shown at once (not at the next lease renewal): the job's `preparing` stage
+            # and a `preparing` event, so a long BVH build is visible as such.
+            cur.progress = f"prep:{step}/{steps}:{phase}"
+            try:
+                self._renew(cur)
+            except redis.RedisError as e:  # the lease thread keeps trying; the stage shows late
+                log.warning("could not report the preparation of job %s: %s", job_id, e)
 
         scene = validate_scene(self.api.scene_json(job_id, keep_trying), self.settings.limits)
         assets = AssetSource(fetch=lambda sha: self.api.asset(sha, keep_trying))
         photon_source = (lambda p: self._photon_pass(job_id, p)) if scene.integrator.type == "photon" else None
-        renderer = SceneRenderer(scene, assets, self.device, photon_source=photon_source)
+        renderer = SceneRenderer(scene, assets, self.device, photon_source=photon_source, on_prepare=on_prepare)
         log.info("job %s: scene ready in %.2f s", job_id, renderer.prepare_seconds)
         return renderer, tile_grid(scene.film)
 
@@ -345,7 +354,7 @@ class Worker:
         mine = True
         try:
             try:
-                renderer, grid = self.cache.get(task.job, lambda: self._build(task.job, keep_trying))
+                renderer, grid = self.cache.get(task.job, lambda: self._build(task.job, keep_trying, cur))
                 if task.kind == "photon":
                     send, seconds = self._trace_photons(renderer, task, should_stop)
                 else:

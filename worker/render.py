@@ -49,6 +49,8 @@ from .scene_compile import compile_scene
 from .scene_device import SceneBuffers
 
 MIN_PASS_ITEMS = 32768
+# SceneRenderer's preparation steps, in order (what `on_prepare` reports).
+PREPARE_STEPS = ("scene", "bvh", "programs")
 # Tiles in flight in render_frame (one per core here: 2).
 LANES = 2
 
@@ -65,14 +67,20 @@ class SceneRenderer:
         device: Device | None = None,
         samples_per_pass: int | None = None,
         photon_source: Callable[[int], np.ndarray] | None = None,
+        on_prepare: Callable[[str, int, int], None] | None = None,
     ):
         t0 = time.perf_counter()
+        # The preparation's steps, reported as they begin (a worker shows its job's
+        # `preparing` stage with them): meshes and textures, BVH and upload, programs.
+        step = on_prepare or (lambda phase, k, n: None)
+        step("scene", 0, len(PREPARE_STEPS))
         self.scene = scene
         self.assets = assets
         self.device = device or default_device()
         self.samples_per_pass = samples_per_pass or get_settings().samples_per_pass
         self.compiled = compile_scene(scene, assets)
         cs = self.compiled
+        step("bvh", 1, len(PREPARE_STEPS))
         # The BVH builds (in C, without the GIL, on its own threads) while this thread
         # uploads the scene buffers, which need only the compiled scene.
         with ThreadPoolExecutor(1, thread_name_prefix="clfarm-bvh") as pool:
@@ -87,6 +95,7 @@ class SceneRenderer:
         # still stop within ~20 ms of a cancel.
         tile_pixels = self.max_tile * self.max_tile
         self.samples_per_pass = max(self.samples_per_pass, -(-MIN_PASS_ITEMS // tile_pixels))
+        step("programs", 2, len(PREPARE_STEPS))
         self._tile_resources()
         self.photon_tracer: PhotonTracer | None = None
         self.photon_source = photon_source

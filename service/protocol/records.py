@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from ..jobs import Job, JobState, PhotonTaskInfo, TileCounts, TileInfo, TileState, WorkerInfo
+from ..jobs import Job, JobStage, JobState, PhotonTaskInfo, TileCounts, TileInfo, TileState, WorkerInfo
 from ..users import owner_name
 
 
@@ -25,10 +25,7 @@ def task_fields(hash_: dict, n: int) -> dict:
     g = lambda f: hash_.get(f"{f}:{n}")  # noqa: E731
     prog = g("p")
     sec = g("sec")
-    frac = None
-    if prog:
-        done, _, tot = prog.partition("/")
-        frac = int(done) / int(tot) if tot and int(tot) else None
+    frac, phase = task_progress(prog)
     return dict(
         index=n,
         state=g("s") or TileState.queued,
@@ -39,7 +36,24 @@ def task_fields(hash_: dict, n: int) -> dict:
         started_at=ms_to_s(g("ts")),
         finished_at=ms_to_s(g("te")),
         progress=frac,
+        phase=phase,
     )
+
+
+def task_progress(prog: str | None) -> tuple[float | None, str | None]:
+    """(fraction, phase) of a task's progress field: ``prep:STEP/STEPS:PHASE`` while its worker
+    prepares the scene (phase ``preparing:PHASE``, the fraction of the steps begun before this
+    one), ``DONE/TOTAL`` samples per pixel while it renders (phase ``sampling``)."""
+    if not prog:
+        return None, None
+    preparing = prog.startswith("prep:")
+    counts, _, step_name = prog.removeprefix("prep:").partition(":")
+    done, _, tot = counts.partition("/")
+    try:
+        frac = int(done) / int(tot) if int(tot) else None
+    except ValueError:
+        return None, None
+    return frac, (f"preparing:{step_name}" if preparing else "sampling")
 
 
 def job_from(h: dict, log: list[str], blocklist: list[str], tiles_hash: dict | None, photons_hash: dict | None = None) -> Job:
@@ -70,7 +84,7 @@ def job_from(h: dict, log: list[str], blocklist: list[str], tiles_hash: dict | N
         spp=int(h.get("spp", 0)),
         tile_size=int(h.get("tile_size", 0)),
         counts=counts,
-        stage=h.get("stage") or None,
+        stage=JobStage.preparing if _preparing(h, counts, photon_counts) else h.get("stage") or None,
         photon_counts=photon_counts,
         created_at=ms_to_s(h.get("created_at")) or 0.0,
         **{f"{s.value}_at": ms_to_s(h.get(f"{s.value}_at")) for s in JobState},
@@ -82,6 +96,13 @@ def job_from(h: dict, log: list[str], blocklist: list[str], tiles_hash: dict | N
         tiles=tiles,
         photon_tasks=photon_tasks,
     )
+
+
+def _preparing(h: dict, counts: TileCounts, photon_counts: TileCounts | None) -> bool:
+    """A running job whose first claims are still preparing the scene: a worker reported a
+    preparation step, and no task has rendered a sample or finished yet."""
+    started = counts.done or (photon_counts.done if photon_counts else 0)
+    return h.get("state") == "running" and bool(h.get("preparing_at")) and not h.get("sampling_at") and not started
 
 
 def worker_from(wid: str, score: float, h: dict, now: float, lease_ms: int) -> WorkerInfo:

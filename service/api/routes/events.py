@@ -42,7 +42,7 @@ def _event_id(value: str) -> tuple[int, int]:
     responses={
         200: {
             "content": {"text/event-stream": {}},
-            "description": "snapshot, state, stage, tile, photon, progress, takeover, error, blocklisted, retry",
+            "description": "snapshot, state, stage, preparing, tile, photon, progress, takeover, error, blocklisted, retry",
         },
         **error_responses(401, 404, 422, 503),
     },

@@ -640,7 +640,10 @@
       statEls.photons.parentElement.hidden = !pc;
       if (pc) setText(statEls.photons, `${pc.done} / ${pc.total}`);
       stage.hidden = !job.stage || job.stage === 'tiles';
-      setText(stage, job.stage === 'photons' ? 'photon pass · gather tiles wait' : job.stage === 'gather' ? 'gather' : '');
+      const preparing = (job.tiles || []).find((t) => t.phase && t.phase.startsWith('preparing:'));
+      setText(stage, job.stage === 'photons' ? 'photon pass · gather tiles wait'
+        : job.stage === 'gather' ? 'gather'
+        : job.stage === 'preparing' ? `preparing the scene${preparing ? ` · ${preparing.phase.slice(10)}` : ''}` : '');
       bar.update(c);
       setText(tilesCount, `${c.done} of ${c.total} done`);
       if (job.log && job.log.length) {
@@ -733,6 +736,7 @@
       on('takeover', (d) => { applyTileEvent({ ...d, state: 'rendering' }); });
       on('retry', () => refetch());
       on('stage', () => refetch());
+      on('preparing', () => refetch());
       on('blocklisted', () => refetch());
       on('state', (d) => {
         job.state = d.state;

@@ -10,6 +10,20 @@ if f ~= fence or w ~= worker then return 'lost' end
 if s == 'done' then return 'done' end
 if not owns(sk, id, worker) then return 'lost' end
 redis.call('XCLAIM', sk, 'workers', worker, 0, id, 'JUSTID')
-if progress ~= '' then redis.call('HSET', tk, 'p:' .. n, progress) end
+if progress ~= '' then
+  local old = redis.call('HGET', tk, 'p:' .. n)
+  redis.call('HSET', tk, 'p:' .. n, progress)
+  -- 'prep:STEP/STEPS:PHASE' while the worker prepares the scene (the job's `preparing` stage),
+  -- 'DONE/TOTAL' samples per pixel once it renders.
+  local step, steps, phase = string.match(progress, '^prep:(%d+)/(%d+):(%w+)$')
+  if step then
+    if old ~= progress then
+      redis.call('HSETNX', jkey(jid), 'preparing_at', NOW)
+      emit(jid, 'preparing', ev(ARGV[9], n, {worker = worker, step = tonumber(step), steps = tonumber(steps), phase = phase}))
+    end
+  else
+    redis.call('HSETNX', jkey(jid), 'sampling_at', NOW)
+  end
+end
 if not active(redis.call('HGET', jkey(jid), 'state')) then return 'cancelled' end
 return 'ok'
