@@ -1078,6 +1078,104 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
           description: Service Unavailable
+  /v1/prepared/{key}:
+    put:
+      tags:
+      - prepared
+      summary: Put Prepared
+      operationId: put_prepared_v1_prepared__key__put
+      security:
+      - workerToken: []
+      parameters:
+      - name: key
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-f]{64}$
+          description: sha256 of the geometry the BVH was built from (and the builder version)
+          title: Key
+        description: sha256 of the geometry the BVH was built from (and the builder version)
+      responses:
+        '204':
+          description: Successful Response
+        '401':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
+        '413':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Request Entity Too Large
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+      requestBody:
+        required: true
+        content:
+          application/octet-stream:
+            schema:
+              type: string
+              format: binary
+    get:
+      tags:
+      - prepared
+      summary: Get Prepared
+      operationId: get_prepared_v1_prepared__key__get
+      security:
+      - workerToken: []
+      parameters:
+      - name: key
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-f]{64}$
+          description: sha256 of the geometry the BVH was built from (and the builder version)
+          title: Key
+        description: sha256 of the geometry the BVH was built from (and the builder version)
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/octet-stream: {}
+        '401':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
   /v1/jobs/{job_id}/events:
     get:
       tags:
@@ -2021,6 +2119,16 @@ components:
           type: integer
           title: Scenes Built
           description: scenes parsed and uploaded (one per job while it stays cached)
+          default: 0
+        bvh_built:
+          type: integer
+          title: Bvh Built
+          description: BVHs it built (and offered to the farm's prepared-BVH store)
+          default: 0
+        bvh_fetched:
+          type: integer
+          title: Bvh Fetched
+          description: BVHs it fetched from the prepared-BVH store instead of building them
           default: 0
       type: object
       required:

@@ -188,6 +188,8 @@ class WorkerInfo(BaseModel):
     tiles_done: int = Field(default=0, description="tiles it rendered and stored")
     tiles_failed: int = Field(default=0, description="tasks (tiles or photon tasks) that failed on it")
     scenes_built: int = Field(default=0, description="scenes parsed and uploaded (one per job while it stays cached)")
+    bvh_built: int = Field(default=0, description="BVHs it built (and offered to the farm's prepared-BVH store)")
+    bvh_fetched: int = Field(default=0, description="BVHs it fetched from the prepared-BVH store instead of building them")
 
 
 class AssetInfo(BaseModel):

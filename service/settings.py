@@ -91,6 +91,15 @@ class Settings(BaseSettings):
         "whose kernel cannot be interrupted, exits with code 75 for its supervisor to restart it",
     )
     scene_cache_size: int = Field(default=4, ge=1, description="scenes (with BVHs) a worker keeps resident")
+    share_prepared: bool = Field(
+        default=True,
+        description="workers store the BVHs they build with the API and fetch the ones other workers built "
+        "(for the same geometry) instead of building them again",
+    )
+    prepared_cache_bytes: int = Field(
+        default=4 * 1024**3, ge=1, description="the API's store of prepared BVHs: least recently used ones go past this size"
+    )
+    max_prepared_bytes: int = Field(default=2 * 1024**3, ge=1, description="largest prepared BVH the API stores")
     worker_id: str | None = Field(default=None, description="consumer name of this worker; default host-pid-random")
     asset_cache_dir: Path = Field(default_factory=lambda: _default_cache_dir() / "assets", description="worker's disk cache of assets")
     backoff_max_seconds: float = Field(default=5.0, gt=0, description="longest wait between retries while Redis or the API is down")

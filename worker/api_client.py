@@ -135,3 +135,15 @@ class ApiClient:
             headers={"content-type": "image/x-exr"},
         )
         return resp.json()
+
+    def prepared(self, key: str, keep_trying: Callable[[], bool]) -> bytes | None:
+        """A prepared BVH's bytes (untrusted: worker/bvh/prepared.py checks them), or None when the API has none."""
+        try:
+            return self._call("GET", f"/v1/prepared/{key}", keep_trying).content
+        except ApiRefused as e:
+            if e.status == 404:
+                return None
+            raise
+
+    def put_prepared(self, key: str, data: bytes, keep_trying: Callable[[], bool]) -> None:
+        self._call("PUT", f"/v1/prepared/{key}", keep_trying, content=data, headers={"content-type": "application/octet-stream"})

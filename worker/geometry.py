@@ -81,6 +81,22 @@ def find_parallelograms(triangles: np.ndarray, candidates: np.ndarray | None = N
     return cand[first[0::2] & first[1::2]].astype(np.int32).reshape(-1, 2)
 
 
+def geometry_bounds(tris: np.ndarray, sph: np.ndarray) -> np.ndarray:
+    """(2, 3) float32 world AABB of (n, 3, 3) triangles and (m, 4) spheres (zeros when empty)."""
+    lo = np.full(3, np.inf, np.float32)
+    hi = np.full(3, -np.inf, np.float32)
+    if len(tris):
+        flat = tris.reshape(-1, 3)
+        # per column: a (n, 3) reduction along axis 0 runs 3-long inner loops (~13x slower)
+        lo = np.minimum(lo, np.array([flat[:, a].min() for a in range(3)], np.float32))
+        hi = np.maximum(hi, np.array([flat[:, a].max() for a in range(3)], np.float32))
+    if len(sph):
+        r = np.abs(sph[:, 3:4])
+        lo = np.minimum(lo, (sph[:, :3] - r).min(axis=0))
+        hi = np.maximum(hi, (sph[:, :3] + r).max(axis=0))
+    return np.stack([lo, hi]) if (len(tris) or len(sph)) else np.zeros((2, 3), np.float32)
+
+
 class GeometryArgs(list):
     """The kernel arguments of GEOMETRY_PARAMS (a list), with ``n_primitives``: how many
     primitives the BVH holds (parallelograms count once, as their ray tests do)."""
@@ -144,20 +160,24 @@ class GeometryBuffers:
                 raise ValueError("parallelograms: a triangle is in two pairs")
         bvh = build_bvh(tris, sph, pairs=pairs if len(pairs) else None, **bvh_options)  # checks shapes and finiteness
         tris, sph = tris.reshape(-1, 3, 3), sph.reshape(-1, 4)
-        lo = np.full(3, np.inf, np.float32)
-        hi = np.full(3, -np.inf, np.float32)
-        if len(tris):
-            flat = tris.reshape(-1, 3)
-            # per column: a (n, 3) reduction along axis 0 runs 3-long inner loops (~13x slower)
-            lo = np.minimum(lo, np.array([flat[:, a].min() for a in range(3)], np.float32))
-            hi = np.maximum(hi, np.array([flat[:, a].max() for a in range(3)], np.float32))
-        if len(sph):
-            r = np.abs(sph[:, 3:4])
-            lo = np.minimum(lo, (sph[:, :3] - r).min(axis=0))
-            hi = np.maximum(hi, (sph[:, :3] + r).max(axis=0))
-        bounds = np.stack([lo, hi]) if (len(tris) or len(sph)) else np.zeros((2, 3), np.float32)
         return cls(
-            bvh=bvh, n_triangles=len(tris), n_spheres=len(sph), bounds=bounds, build_seconds=time.perf_counter() - t0, parallelograms=pairs
+            bvh=bvh,
+            n_triangles=len(tris),
+            n_spheres=len(sph),
+            bounds=geometry_bounds(tris, sph),
+            build_seconds=time.perf_counter() - t0,
+            parallelograms=pairs,
+        )
+
+    @classmethod
+    def from_bvh(cls, bvh: BVH, triangles: np.ndarray, spheres: np.ndarray, parallelograms: np.ndarray) -> GeometryBuffers:
+        """The geometry of a BVH built before (worker/bvh_sharing.py: fetched and checked against
+        these triangles and spheres), without building it again."""
+        tris = np.asarray(triangles, np.float32).reshape(-1, 3, 3)
+        sph = np.asarray(spheres, np.float32).reshape(-1, 4)
+        pairs = np.ascontiguousarray(np.asarray(parallelograms).reshape(-1, 2), np.int32)
+        return cls(
+            bvh=bvh, n_triangles=len(tris), n_spheres=len(sph), bounds=geometry_bounds(tris, sph), build_seconds=0.0, parallelograms=pairs
         )
 
     @property

@@ -62,6 +62,7 @@ from service.settings import Settings, get_settings
 
 from .api_client import ApiClient, ApiRefused, GaveUp
 from .assets import AssetSource
+from .bvh_sharing import SharingStats
 from .scene_cache import SceneCache
 
 if TYPE_CHECKING:
@@ -111,6 +112,26 @@ class _InFlight:
             return first
 
 
+class _ApiBvhShare:
+    """The API's prepared-BVH store (worker/bvh_sharing.py's BvhShare): a fetch waits out an API
+    outage for a few seconds at most (then the BVH is built here); a store, in the background, a minute."""
+
+    FETCH_SECONDS, STORE_SECONDS = 10.0, 60.0
+
+    def __init__(self, api: ApiClient, keep_trying: Callable[[], bool]):
+        self.api, self.keep_trying = api, keep_trying
+
+    def _until(self, seconds: float) -> Callable[[], bool]:
+        deadline = time.monotonic() + seconds
+        return lambda: self.keep_trying() and time.monotonic() < deadline
+
+    def fetch(self, key: str) -> bytes | None:
+        return self.api.prepared(key, self._until(self.FETCH_SECONDS))
+
+    def store(self, key: str, data: bytes) -> None:
+        self.api.put_prepared(key, data, self._until(self.STORE_SECONDS))
+
+
 class Worker:
     def __init__(self, settings: Settings | None = None):
         self.settings = settings or get_settings()
@@ -121,6 +142,7 @@ class Worker:
         self.queue = Queue.from_settings(s, connect(s.redis_url))
         self.api = ApiClient(s.url, s.worker_token or s.token, s.asset_cache_dir, s.backoff_max_seconds)
         self.cache: SceneCache = SceneCache(s.scene_cache_size)
+        self.bvh_stats = SharingStats()
         self.stopping = threading.Event()
         self.current: _InFlight | None = None  # being rendered
         self.waiting: _InFlight | None = None  # rendered, waiting for the previous upload to finish
@@ -220,6 +242,8 @@ class Worker:
             "tile": cur.task.tile if cur and cur.task.kind == "tile" else "",
             "photon_task": cur.task.tile if cur and cur.task.kind == "photon" else "",
             "scenes_built": self.cache.builds,
+            "bvh_built": self.bvh_stats.built,
+            "bvh_fetched": self.bvh_stats.fetched,
         }
 
     def _lease_loop(self) -> None:
@@ -316,7 +340,10 @@ class Worker:
         scene = validate_scene(self.api.scene_json(job_id, keep_trying), self.settings.limits)
         assets = AssetSource(fetch=lambda sha: self.api.asset(sha, keep_trying))
         photon_source = (lambda p: self._photon_pass(job_id, p)) if scene.integrator.type == "photon" else None
-        renderer = SceneRenderer(scene, assets, self.device, photon_source=photon_source, on_prepare=on_prepare)
+        share = _ApiBvhShare(self.api, keep_trying) if self.settings.share_prepared else None
+        renderer = SceneRenderer(
+            scene, assets, self.device, photon_source=photon_source, on_prepare=on_prepare, bvh_share=share, bvh_stats=self.bvh_stats
+        )
         log.info("job %s: scene ready in %.2f s", job_id, renderer.prepare_seconds)
         return renderer, tile_grid(scene.film)
 

@@ -43,7 +43,7 @@ if TYPE_CHECKING:
 
     from .integrators.photon import PhotonTracer
 from .film import SampleBuffers, TileFilm
-from .geometry import GeometryBuffers
+from .bvh_sharing import BvhShare, SharingStats, build_or_fetch
 from .integrators import make_integrator
 from .scene_compile import compile_scene
 from .scene_device import SceneBuffers
@@ -68,6 +68,8 @@ class SceneRenderer:
         samples_per_pass: int | None = None,
         photon_source: Callable[[int], np.ndarray] | None = None,
         on_prepare: Callable[[str, int, int], None] | None = None,
+        bvh_share: BvhShare | None = None,
+        bvh_stats: SharingStats | None = None,
     ):
         t0 = time.perf_counter()
         # The preparation's steps, reported as they begin (a worker shows its job's
@@ -84,7 +86,8 @@ class SceneRenderer:
         # The BVH builds (in C, without the GIL, on its own threads) while this thread
         # uploads the scene buffers, which need only the compiled scene.
         with ThreadPoolExecutor(1, thread_name_prefix="clfarm-bvh") as pool:
-            build = pool.submit(GeometryBuffers.build, cs.triangles, cs.spheres, parallelograms=cs.parallelograms)
+            # (or fetches it: a BVH another worker built for the same geometry; worker/bvh_sharing.py)
+            build = pool.submit(build_or_fetch, cs.triangles, cs.spheres, cs.parallelograms, bvh_share, bvh_stats)
             self.scene_buffers = SceneBuffers(self.device, cs)
             self.geometry = build.result()
         self.device_geometry = self.geometry.upload(self.device)

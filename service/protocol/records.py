@@ -123,4 +123,6 @@ def worker_from(wid: str, score: float, h: dict, now: float, lease_ms: int) -> W
         tiles_done=int(h.get("tiles_done", 0)),
         tiles_failed=int(h.get("tiles_failed", 0)),
         scenes_built=int(h.get("scenes_built", 0)),
+        bvh_built=int(h.get("bvh_built", 0)),
+        bvh_fetched=int(h.get("bvh_fetched", 0)),
     )

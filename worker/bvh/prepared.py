@@ -1,0 +1,228 @@
+"""Prepared BVHs: a built BVH as bytes that other workers fetch instead of building it again.
+
+The first worker to prepare a job's geometry stores its BVH with the API
+(``PUT /v1/prepared/{key}``); every other worker, and every later job with the
+same geometry (a new camera, other materials, the next frame of a camera
+animation), fetches it. The key is a hash of exactly what the builder reads:
+the world-space triangles, spheres and parallelogram pairs, the build options
+and `BUILDER_VERSION`. So a blob can only ever be used for the geometry it was
+built from.
+
+A blob comes over the network from another machine: it is untrusted input.
+`from_bytes` checks it completely before anything reaches a kernel, so that a
+corrupt or hostile blob is refused (ValueError, and the worker builds the BVH
+itself) and never reads outside a buffer or loops in the traversal:
+
+* the header, array sizes and the packet width;
+* every child reference: inner nodes in range, each node the child of at most
+  one node and the root of none (so the nodes reachable from the root form a
+  tree: no cycles), no deeper than the traversal stack allows;
+* every leaf: a known kind, its packets inside ``prims``;
+* every primitive id of every lane in range, and the vertex rows of every
+  triangle and parallelogram packet and the centre and radius rows of every
+  sphere packet equal to this worker's own geometry, bit for bit.
+
+What is not checked is whether the node boxes bound their children: a wrong
+box makes rays miss (a wrong image), not a fault. The format: the magic line,
+a JSON header, then the ``nodes`` and ``prims`` float32 arrays.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import struct
+from pathlib import Path
+
+import numpy as np
+
+from .build import (
+    BVH,
+    EMPTY_REF,
+    MAX_WIDE_DEPTH,
+    NODE_FLOATS,
+    PAR_ROWS,
+    ROW_PAR_E1,
+    ROW_PAR_E2,
+    ROW_PAR_IDA,
+    ROW_PAR_IDB,
+    ROW_PAR_P0,
+    ROW_SPH_C,
+    ROW_SPH_ID,
+    ROW_SPH_RADIUS,
+    ROW_TRI_E1,
+    ROW_TRI_E2,
+    ROW_TRI_ID,
+    ROW_TRI_V0,
+    SPH_ROWS,
+    TRI_ROWS,
+    WIDE,
+    _KIND_SHIFT,
+    _MAX_PACKETS,
+    _OFFSET_BITS,
+    _PACKETS_SHIFT,
+)
+
+MAGIC = b"clfarm-bvh\n"
+FORMAT = 1
+# The builder's sources: a change to any of them makes a new key (and old blobs unused).
+_SOURCES = ("_build.c", "bvh_layout.h", "build.py")
+_HEADER_MAX = 64 * 1024
+_LEAF_ROWS = {0: TRI_ROWS, 1: SPH_ROWS, 2: PAR_ROWS}
+_STAT_KEYS_MAX = 64
+
+
+def _builder_version() -> str:
+    h = hashlib.sha256(f"format {FORMAT}".encode())
+    here = Path(__file__).parent
+    for name in _SOURCES:
+        h.update(name.encode() + b"\0" + (here / name).read_bytes())
+    return h.hexdigest()[:16]
+
+
+BUILDER_VERSION = _builder_version()
+
+
+def geometry_key(triangles: np.ndarray, spheres: np.ndarray, pairs: np.ndarray, options: dict | None = None) -> str:
+    """The key of a BVH: a sha256 of the builder's inputs (the float32 / int32 bytes), its options
+    and BUILDER_VERSION."""
+    h = hashlib.sha256(f"{BUILDER_VERSION}\n{json.dumps(options or {}, sort_keys=True)}\n".encode())
+    for name, a, dtype in (("triangles", triangles, np.float32), ("spheres", spheres, np.float32), ("pairs", pairs, np.int32)):
+        arr = np.ascontiguousarray(a, dtype)
+        h.update(f"{name} {arr.shape}\n".encode())
+        h.update(memoryview(arr).cast("B"))
+    return h.hexdigest()
+
+
+def to_bytes(bvh: BVH) -> bytes:
+    header = {
+        "format": FORMAT,
+        "builder": BUILDER_VERSION,
+        "root": int(bvh.root),
+        "packet_width": int(bvh.packet_width),
+        "nodes": int(bvh.nodes.size),
+        "prims": int(bvh.prims.size),
+        "stats": {k: v for k, v in bvh.stats.items() if isinstance(v, (int, float))},
+    }
+    head = json.dumps(header, separators=(",", ":")).encode()
+    nodes = np.ascontiguousarray(bvh.nodes, "<f4")
+    prims = np.ascontiguousarray(bvh.prims, "<f4")
+    return b"".join([MAGIC, struct.pack("<I", len(head)), head, nodes.tobytes(), prims.tobytes()])
+
+
+def from_bytes(data: bytes, triangles: np.ndarray, spheres: np.ndarray) -> BVH:
+    """The BVH in ``data``, checked against this worker's geometry (module docstring); ValueError
+    when anything is off."""
+    view = memoryview(data)
+    if bytes(view[: len(MAGIC)]) != MAGIC or len(view) < len(MAGIC) + 4:
+        raise ValueError("not a prepared BVH")
+    (n_head,) = struct.unpack_from("<I", view, len(MAGIC))
+    start = len(MAGIC) + 4
+    if n_head > _HEADER_MAX or start + n_head > len(view):
+        raise ValueError("prepared BVH: bad header length")
+    try:
+        header = json.loads(bytes(view[start : start + n_head]))
+        root, width = int(header["root"]), int(header["packet_width"])
+        n_nodes, n_prims = int(header["nodes"]), int(header["prims"])
+        stats = header.get("stats") or {}
+    except (ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"prepared BVH: bad header ({e})") from None
+    if header.get("format") != FORMAT or header.get("builder") != BUILDER_VERSION:
+        raise ValueError("prepared BVH: another format or builder version")
+    if width not in (4, 8, 16) or n_nodes < 0 or n_prims < 0 or n_nodes % NODE_FLOATS or n_prims % (2 * width):
+        raise ValueError("prepared BVH: bad array sizes")
+    if not isinstance(stats, dict) or len(stats) > _STAT_KEYS_MAX or not all(isinstance(v, (int, float)) for v in stats.values()):
+        raise ValueError("prepared BVH: bad statistics")
+    body = start + n_head
+    if len(view) != body + 4 * (n_nodes + n_prims):
+        raise ValueError("prepared BVH: truncated or oversized")
+    nodes = np.frombuffer(view, "<f4", n_nodes, body).astype(np.float32)
+    prims = np.frombuffer(view, "<f4", n_prims, body + 4 * n_nodes).astype(np.float32)
+    tris = np.ascontiguousarray(triangles, np.float32).reshape(-1, 3, 3)
+    sph = np.ascontiguousarray(spheres, np.float32).reshape(-1, 4)
+    leaves = _tree_leaves(nodes, root)
+    _check_leaves(leaves, prims.reshape(-1, width), tris, sph)
+    return BVH(nodes=nodes, prims=prims, root=root, packet_width=width, build_seconds=0.0, stats=dict(stats))
+
+
+def _tree_leaves(nodes: np.ndarray, root: int) -> np.ndarray:
+    """The leaf references reachable from ``root``, after checking that the reachable inner
+    nodes form a tree no deeper than the traversal stack allows."""
+    n = nodes.size // NODE_FLOATS
+    child_col = 6 * WIDE  # the child references follow the six box rows
+    children = nodes.reshape(n, NODE_FLOATS)[:, child_col : child_col + WIDE].view(np.int32)
+    if root == EMPTY_REF:
+        return np.zeros(0, np.int32)
+    if root < 0:
+        return np.array([root], np.int32)
+    if root >= n:
+        raise ValueError("prepared BVH: root out of range")
+    inner = children[children >= 0]
+    if inner.size and inner.max() >= n:
+        raise ValueError("prepared BVH: a child reference is out of range")
+    parents = np.bincount(inner, minlength=n)
+    if parents.max(initial=0) > 1 or parents[root]:
+        raise ValueError("prepared BVH: the nodes do not form a tree")
+    frontier, found, depth = np.array([root]), [], 1
+    while frontier.size:
+        if depth > MAX_WIDE_DEPTH:
+            raise ValueError("prepared BVH: deeper than the traversal stack allows")
+        refs = children[frontier].ravel()
+        found.append(refs[(refs < 0) & (refs != EMPTY_REF)])
+        frontier = refs[refs >= 0]
+        depth += 1
+    return np.concatenate(found) if found else np.zeros(0, np.int32)
+
+
+def _check_leaves(leaves: np.ndarray, rows: np.ndarray, tris: np.ndarray, sph: np.ndarray) -> None:
+    """Every leaf's packets inside ``rows`` (prims as rows of packet_width lanes), and every
+    lane's primitive equal to this worker's geometry."""
+    code = ~leaves.astype(np.int64) & 0x7FFFFFFF
+    kind = code >> _KIND_SHIFT
+    packets = ((code >> _PACKETS_SHIFT) & (_MAX_PACKETS - 1)) + 1
+    offset = 2 * (code & ((1 << _OFFSET_BITS) - 1))
+    if np.any((kind < 0) | (kind > 2)):
+        raise ValueError("prepared BVH: a leaf of unknown kind")
+    for k, n_rows in _LEAF_ROWS.items():
+        mine = kind == k
+        if not mine.any():
+            continue
+        if np.any(offset[mine] + packets[mine] * n_rows > len(rows)):
+            raise ValueError("prepared BVH: a leaf reaches past the primitives")
+        first = np.repeat(offset[mine], packets[mine])  # every packet's first row
+        within = np.arange(first.size) - np.repeat(np.cumsum(packets[mine]) - packets[mine], packets[mine])
+        first = first + within * n_rows
+        _check_packets(k, first, rows, tris, sph)
+
+
+def _ids(rows: np.ndarray, first: np.ndarray, row: int, count: int) -> np.ndarray:
+    ids = rows[first + row].view(np.int32)
+    if np.any((ids < 0) | (ids >= count)):
+        raise ValueError("prepared BVH: a primitive id is out of range")
+    return ids
+
+
+def _same(rows: np.ndarray, first: np.ndarray, row: int, values: np.ndarray) -> None:
+    """Rows row..row+2 of the packets (x, y, z per lane) equal ``values`` (packets, lanes, 3)."""
+    for axis in range(3):
+        if not np.array_equal(rows[first + row + axis].view(np.uint32), np.ascontiguousarray(values[..., axis]).view(np.uint32)):
+            raise ValueError("prepared BVH: its primitives are not this geometry's")
+
+
+def _check_packets(kind: int, first: np.ndarray, rows: np.ndarray, tris: np.ndarray, sph: np.ndarray) -> None:
+    if kind == 0:
+        t = tris[_ids(rows, first, ROW_TRI_ID, len(tris))]
+        _same(rows, first, ROW_TRI_V0, t[..., 0, :])
+        _same(rows, first, ROW_TRI_E1, t[..., 1, :] - t[..., 0, :])
+        _same(rows, first, ROW_TRI_E2, t[..., 2, :] - t[..., 0, :])
+    elif kind == 2:
+        a = tris[_ids(rows, first, ROW_PAR_IDA, len(tris))]
+        b = tris[_ids(rows, first, ROW_PAR_IDB, len(tris))]
+        _same(rows, first, ROW_PAR_P0, a[..., 0, :])
+        _same(rows, first, ROW_PAR_E1, a[..., 1, :] - a[..., 0, :])
+        _same(rows, first, ROW_PAR_E2, b[..., 2, :] - a[..., 0, :])
+    else:
+        s = sph[_ids(rows, first, ROW_SPH_ID, len(sph))]
+        _same(rows, first, ROW_SPH_C, s[..., :3])
+        if not np.array_equal(rows[first + ROW_SPH_RADIUS].view(np.uint32), np.abs(s[..., 3]).view(np.uint32)):
+            raise ValueError("prepared BVH: its primitives are not this geometry's")
