@@ -42,8 +42,8 @@ if TYPE_CHECKING:
     import numpy as np
 
     from .integrators.photon import PhotonTracer
-from .film import SampleBuffers, TileFilm
 from .bvh_sharing import BvhShare, SharingStats, build_or_fetch
+from .film import SampleBuffers, TileFilm
 from .integrators import make_integrator
 from .scene_compile import compile_scene
 from .scene_device import SceneBuffers

@@ -37,6 +37,10 @@ from pathlib import Path
 import numpy as np
 
 from .build import (
+    _KIND_SHIFT,
+    _MAX_PACKETS,
+    _OFFSET_BITS,
+    _PACKETS_SHIFT,
     BVH,
     EMPTY_REF,
     MAX_WIDE_DEPTH,
@@ -57,10 +61,6 @@ from .build import (
     SPH_ROWS,
     TRI_ROWS,
     WIDE,
-    _KIND_SHIFT,
-    _MAX_PACKETS,
-    _OFFSET_BITS,
-    _PACKETS_SHIFT,
 )
 
 MAGIC = b"clfarm-bvh\n"
@@ -90,7 +90,7 @@ def geometry_key(triangles: np.ndarray, spheres: np.ndarray, pairs: np.ndarray, 
     for name, a, dtype in (("triangles", triangles, np.float32), ("spheres", spheres, np.float32), ("pairs", pairs, np.int32)):
         arr = np.ascontiguousarray(a, dtype)
         h.update(f"{name} {arr.shape}\n".encode())
-        h.update(memoryview(arr).cast("B"))
+        h.update(arr.data.cast("B"))
     return h.hexdigest()
 
 
