@@ -90,7 +90,7 @@ def geometry_key(triangles: np.ndarray, spheres: np.ndarray, pairs: np.ndarray, 
     for name, a, dtype in (("triangles", triangles, np.float32), ("spheres", spheres, np.float32), ("pairs", pairs, np.int32)):
         arr = np.ascontiguousarray(a, dtype)
         h.update(f"{name} {arr.shape}\n".encode())
-        h.update(arr.data.cast("B"))
+        h.update(arr.data.cast("B") if arr.size else b"")  # (a view with a zero in its shape cannot be cast)
     return h.hexdigest()
 
 
