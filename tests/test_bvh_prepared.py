@@ -54,6 +54,8 @@ def test_the_key_changes_with_any_input_and_only_then(built):
     assert prepared.geometry_key(tris, sph[:-1], pairs) != key
     assert prepared.geometry_key(tris, sph, pairs[:-1]) != key
     assert prepared.geometry_key(tris, sph, pairs, {"max_leaf": 4}) != key
+    none = np.zeros((0, 4), np.float32), np.zeros((0, 2), np.int32)
+    assert prepared.geometry_key(tris, *none) not in (key, prepared.geometry_key(tris[:-1], *none))
 
 
 def _parts(blob: bytes):
