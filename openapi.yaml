@@ -1078,6 +1078,104 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
           description: Service Unavailable
+  /v1/prepared/{key}:
+    put:
+      tags:
+      - prepared
+      summary: Put Prepared
+      operationId: put_prepared_v1_prepared__key__put
+      security:
+      - workerToken: []
+      parameters:
+      - name: key
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-f]{64}$
+          description: sha256 of the geometry the BVH was built from (and the builder version)
+          title: Key
+        description: sha256 of the geometry the BVH was built from (and the builder version)
+      responses:
+        '204':
+          description: Successful Response
+        '401':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
+        '413':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Request Entity Too Large
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+      requestBody:
+        required: true
+        content:
+          application/octet-stream:
+            schema:
+              type: string
+              format: binary
+    get:
+      tags:
+      - prepared
+      summary: Get Prepared
+      operationId: get_prepared_v1_prepared__key__get
+      security:
+      - workerToken: []
+      parameters:
+      - name: key
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-f]{64}$
+          description: sha256 of the geometry the BVH was built from (and the builder version)
+          title: Key
+        description: sha256 of the geometry the BVH was built from (and the builder version)
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/octet-stream: {}
+        '401':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
   /v1/jobs/{job_id}/events:
     get:
       tags:
@@ -1110,7 +1208,7 @@ paths:
         description: resume after this event; one past the job's last event starts afresh, with a snapshot
       responses:
         '200':
-          description: snapshot, state, stage, tile, photon, progress, takeover, error, blocklisted, retry
+          description: snapshot, state, stage, preparing, tile, photon, progress, takeover, error, blocklisted, retry
           content:
             text/event-stream: {}
         '401':
@@ -1503,8 +1601,8 @@ components:
           anyOf:
           - $ref: '#/components/schemas/JobStage'
           - type: 'null'
-          description: 'photons: the photon pass runs and the gather tiles wait; gather: the tiles of a photon job; tiles:
-            any other job'
+          description: 'preparing: the first workers prepare the scene (meshes, BVH, programs) and no task has rendered yet;
+            photons: the photon pass runs and the gather tiles wait; gather: the tiles of a photon job; tiles: any other job'
         photon_counts:
           anyOf:
           - $ref: '#/components/schemas/TileCounts'
@@ -1631,6 +1729,7 @@ components:
     JobStage:
       type: string
       enum:
+      - preparing
       - photons
       - gather
       - tiles
@@ -1719,7 +1818,15 @@ components:
           - type: number
           - type: 'null'
           title: Progress
-          description: fraction of the samples done, while rendering
+          description: 'while rendering: the fraction of the samples done; while preparing: of the preparation''s steps begun
+            before this one'
+        phase:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Phase
+          description: 'what its worker does now: preparing:scene (meshes, textures), preparing:bvh (BVH build and upload),
+            preparing:programs (kernel builds), sampling'
         pass_index:
           type: integer
           title: Pass Index
@@ -1894,7 +2001,15 @@ components:
           - type: number
           - type: 'null'
           title: Progress
-          description: fraction of the samples done, while rendering
+          description: 'while rendering: the fraction of the samples done; while preparing: of the preparation''s steps begun
+            before this one'
+        phase:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Phase
+          description: 'what its worker does now: preparing:scene (meshes, textures), preparing:bvh (BVH build and upload),
+            preparing:programs (kernel builds), sampling'
       type: object
       required:
       - index
@@ -2004,6 +2119,16 @@ components:
           type: integer
           title: Scenes Built
           description: scenes parsed and uploaded (one per job while it stays cached)
+          default: 0
+        bvh_built:
+          type: integer
+          title: Bvh Built
+          description: BVHs it built (and offered to the farm's prepared-BVH store)
+          default: 0
+        bvh_fetched:
+          type: integer
+          title: Bvh Fetched
+          description: BVHs it fetched from the prepared-BVH store instead of building them
           default: 0
       type: object
       required:
