@@ -549,6 +549,7 @@ def _render_in_process(settings: Settings, scene_path: Path, data: dict, output:
 
     scene = validate_scene(data, settings.limits)
     from worker.assets import AssetSource
+    from worker.bvh_sharing import DirectoryBvhShare
     from worker.render import render_frame
 
     from .client import check_named_files
@@ -561,7 +562,9 @@ def _render_in_process(settings: Settings, scene_path: Path, data: dict, output:
     ) as bar:
         task = bar.add_task("render", total=total)
         assets = AssetSource(base_dir=scene_path.parent, confine=not allow_outside)
-        image, seconds = render_frame(scene, assets, progress=lambda done, n: bar.update(task, completed=done, total=n))
+        # Rendering the same geometry again (a new camera, more samples) reuses its BVH (docs/prepared-scenes.md).
+        share = DirectoryBvhShare(settings.prepared_cache_dir, settings.prepared_cache_bytes) if settings.share_prepared else None
+        image, seconds = render_frame(scene, assets, progress=lambda done, n: bar.update(task, completed=done, total=n), bvh_share=share)
     write_frame(output, image, scene, seconds, __version__)  # with film.denoise, the denoised layer too
     if preview:
         write_png(preview, image)

@@ -26,8 +26,8 @@ KEY = re.compile(r"^[0-9a-f]{64}$")
 
 
 class PreparedStore:
-    def __init__(self, root: str | os.PathLike, capacity_bytes: int):
-        self.dir = Path(root) / "prepared"
+    def __init__(self, directory: str | os.PathLike, capacity_bytes: int):
+        self.dir = Path(directory)
         self.capacity = capacity_bytes
 
     def path(self, key: str) -> Path:
@@ -62,6 +62,19 @@ class PreparedStore:
             raise
         self.evict(keep=key)
         return size
+
+    def put_bytes(self, key: str, data: bytes) -> None:
+        """Store ``data`` under ``key`` (atomically), then evict past the capacity."""
+        private_dir(self.dir)
+        tmp = tmp_name(self.dir / ".upload")
+        try:
+            with open_private(tmp) as f:
+                f.write(data)
+            os.replace(tmp, self.path(key))
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        self.evict(keep=key)
 
     def evict(self, keep: str | None = None) -> list[str]:
         """Remove the least recently used entries until the rest fit the capacity; their keys."""

@@ -94,10 +94,15 @@ class Settings(BaseSettings):
     share_prepared: bool = Field(
         default=True,
         description="workers store the BVHs they build with the API and fetch the ones other workers built "
-        "(for the same geometry) instead of building them again",
+        "(for the same geometry) instead of building them again; `clfarm render --in-process` keeps its own in prepared_cache_dir",
     )
     prepared_cache_bytes: int = Field(
-        default=4 * 1024**3, ge=1, description="the API's store of prepared BVHs: least recently used ones go past this size"
+        default=4 * 1024**3,
+        ge=1,
+        description="the API's (and prepared_cache_dir's) store of prepared BVHs: least recently used ones go past this size",
+    )
+    prepared_cache_dir: Path = Field(
+        default_factory=lambda: _default_cache_dir() / "prepared", description="`clfarm render --in-process`'s store of the BVHs it built"
     )
     max_prepared_bytes: int = Field(default=2 * 1024**3, ge=1, description="largest prepared BVH the API stores")
     worker_id: str | None = Field(default=None, description="consumer name of this worker; default host-pid-random")

@@ -79,9 +79,20 @@ def test_render_with_nothing_running_uses_a_temporary_farm(scene_file, tmp_path)
 
 def test_render_in_process(scene_file, tmp_path):
     out = tmp_path / "out.exr"
-    r = clfarm("render", scene_file, "-o", out, "--in-process", "--spp", 8)
+    cache = tmp_path / "bvh-cache"
+    env = clean_env(CLFARM_PREPARED_CACHE_DIR=str(cache))
+    r = clfarm("render", scene_file, "-o", out, "--in-process", "--spp", 8, env=env)
     assert r.returncode == 0, r.stderr
     assert_same_image(out, reference(scene_file))
+    # The BVH it built is kept: rendering the scene again fetches (and refreshes) it, same image.
+    (blob,) = cache.iterdir()
+    stamp = blob.stat().st_mtime_ns
+    time.sleep(0.02)
+    again = tmp_path / "again.exr"
+    r = clfarm("render", scene_file, "-o", again, "--in-process", "--spp", 8, env=env)
+    assert r.returncode == 0, r.stderr
+    assert [p.name for p in cache.iterdir()] == [blob.name] and blob.stat().st_mtime_ns > stamp
+    assert_same_image(again, reference(scene_file))
 
 
 def test_a_bad_scene_prints_the_field_and_exits_2_without_a_traceback(tmp_path):

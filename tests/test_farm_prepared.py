@@ -63,7 +63,7 @@ def test_a_fresh_worker_fetches_the_bvh_another_worker_built(farm, tmp_path):
     before = _worker_counts(farm)
     assert before["built"] >= 1
     key = _key(scene)
-    assert PreparedStore(farm.data, 1 << 40).get(key) is not None, "the builder stored it"
+    assert PreparedStore(farm.data / "prepared", 1 << 40).get(key) is not None, "the builder stored it"
     _fresh_worker(farm)
     moved = {**scene, "camera": {"eye": [0.5, 1.2, 3.5], "target": [0, 0.5, 0], "fov": 45}}  # same geometry, a new job
     _render(farm, moved, tmp_path, "moved")

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import threading
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -41,6 +42,24 @@ class SharingStats:
     def count(self, what: str) -> None:
         with self._lock:
             setattr(self, what, getattr(self, what) + 1)
+
+
+class DirectoryBvhShare:
+    """A BvhShare in a folder of this machine (service/prepared_store.py's LRU): what
+    ``clfarm render --in-process`` uses, so that rendering a scene again (a new camera, other
+    materials, more samples) skips its BVH build. Blobs are checked as if they came from afar."""
+
+    def __init__(self, folder: str | Path, capacity_bytes: int):
+        from service.prepared_store import PreparedStore
+
+        self.store_ = PreparedStore(folder, capacity_bytes)
+
+    def fetch(self, key: str) -> bytes | None:
+        path = self.store_.get(key)
+        return path.read_bytes() if path is not None else None
+
+    def store(self, key: str, data: bytes) -> None:
+        self.store_.put_bytes(key, data)
 
 
 def build_or_fetch(

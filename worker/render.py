@@ -230,17 +230,19 @@ def render_frame(
     tile_size: int | None = None,
     lanes: int = LANES,
     timings: dict | None = None,
+    bvh_share: BvhShare | None = None,
 ) -> tuple[Image, float]:
     """Render every tile in this process and assemble the frame: (image, seconds).
     ``lanes``: tiles in flight at once, each on its own queue and thread (the image
     is the same for any count). ``timings``, when given, gets ``prepare_seconds``
     (the scene made resident: meshes, BVH, uploads), ``prepare_cpu_seconds`` and ``device_bytes`` (the
-    geometry's and scene's device buffers)."""
+    geometry's and scene's device buffers). ``bvh_share``: where the BVH may be fetched from
+    instead of built, and is stored once built (worker/bvh_sharing.py)."""
     t0 = time.perf_counter()
     if tile_size is not None and tile_size != scene.film.tile_size:
         scene = scene.model_copy(update={"film": scene.film.model_copy(update={"tile_size": tile_size})})
     c0 = time.process_time()
-    renderer = SceneRenderer(scene, assets, device)
+    renderer = SceneRenderer(scene, assets, device, bvh_share=bvh_share)
     if timings is not None:
         timings["prepare_seconds"] = renderer.prepare_seconds
         timings["prepare_cpu_seconds"] = time.process_time() - c0  # every thread of the process

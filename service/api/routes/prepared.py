@@ -22,7 +22,7 @@ KeyPath = Path(..., pattern="^[0-9a-f]{64}$", description="sha256 of the geometr
 
 
 def _store(farm: Farm) -> PreparedStore:
-    return PreparedStore(farm.settings.data, farm.settings.prepared_cache_bytes)
+    return PreparedStore(farm.settings.data / "prepared", farm.settings.prepared_cache_bytes)
 
 
 @router.put(
