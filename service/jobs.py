@@ -125,6 +125,13 @@ class Job(BaseModel):
     log: list[str] = Field(default_factory=list, description="worker log lines sent with tile failures")
     blocklist: list[str] = Field(default_factory=list, description="workers barred from this job after repeated failures")
     render_seconds: float | None = Field(default=None, description="wall time from the first claim to the final image")
+    require_tags: list[str] = Field(default_factory=list, description="tags a worker must have (every one) to render its tasks")
+    suspended: bool = Field(default=False, description="suspended: its tasks in hand finish, no new ones start until resumed")
+    waiting_for: str | None = Field(
+        default=None,
+        description="why its queued tasks are not being claimed, when nothing will claim them now: "
+        "suspended, or no live worker may (none alive, all draining or disabled, or none with its required tags)",
+    )
     tiles: list[TileInfo] | None = Field(
         default=None, description="every tile, by index (GET /v1/jobs/{id}; null in lists and other replies)"
     )
@@ -160,6 +167,14 @@ class SubmitResult(BaseModel):
     )
 
 
+class WorkerState(str, Enum):
+    busy = "busy"
+    idle = "idle"
+    draining = "draining"
+    disabled = "disabled"
+    offline = "offline"
+
+
 class WorkerInfo(BaseModel):
     id: str = Field(description="the worker's id")
     host: str = Field(default="", description="host name of its machine")
@@ -175,6 +190,12 @@ class WorkerInfo(BaseModel):
     tiles_done: int = Field(default=0, description="tiles it rendered and stored")
     tiles_failed: int = Field(default=0, description="tasks (tiles or photon tasks) that failed on it")
     scenes_built: int = Field(default=0, description="scenes parsed and uploaded (one per job while it stays cached)")
+    tags: list[str] = Field(default_factory=list, description="its tags (clfarm worker --tags): it renders jobs that require only these")
+    state: WorkerState = Field(
+        default=WorkerState.idle,
+        description="busy or idle; draining (finishes its task, then exits), disabled (claims nothing until enabled); offline",
+    )
+    hung_recoveries: int = Field(default=0, description="hung renders it abandoned, each time on a fresh device context")
 
 
 class AssetInfo(BaseModel):

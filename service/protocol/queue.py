@@ -66,12 +66,14 @@ import redis
 from ..jobs import Job, JobList, JobState, TileState
 from .accounting import Accounting
 from .connection import MAX_BLOCK_SECONDS, SOCKET_TIMEOUT, QueueUnavailable, connect
+from .job_control import JobControl
 from .keys import GROUP
 from .records import job_from
 from .render_cache_index import RenderCacheIndex
 from .scripts import Scripts
 from .stats import TILE_SECONDS_BUCKETS, QueueStats
 from .tasks import FENCE_HEX_DIGITS, TASK_KINDS, Stage, Task, new_fence
+from .worker_control import WorkerControl
 from .worker_registration import WorkerRegistration
 
 __all__ = [
@@ -101,7 +103,7 @@ def _finite_seconds(name: str, value: Any) -> float:
     return v
 
 
-class Queue(Accounting, WorkerRegistration, QueueStats, RenderCacheIndex):
+class Queue(Accounting, WorkerRegistration, QueueStats, RenderCacheIndex, JobControl, WorkerControl):
     """The farm's Redis protocol. Thread-safe (redis-py pools connections)."""
 
     def __init__(
@@ -112,12 +114,15 @@ class Queue(Accounting, WorkerRegistration, QueueStats, RenderCacheIndex):
         lease_seconds: float = 30.0,
         max_attempts: int = 3,
         blocklist_failures: int = 3,
+        forget_offline_seconds: float | None = None,
     ):
         self.r = client
         self.prefix = prefix
         self.lease_ms = max(1, int(lease_seconds * 1000))
         self.max_attempts = max_attempts
         self.blocklist_failures = blocklist_failures
+        # Offline workers leave the registry after this long (default: ten leases).
+        self.forget_ms = max(1, int(forget_offline_seconds * 1000)) if forget_offline_seconds else self.lease_ms * 10
         self.scripts = Scripts(client)
 
     @classmethod
@@ -131,6 +136,7 @@ class Queue(Accounting, WorkerRegistration, QueueStats, RenderCacheIndex):
             lease_seconds=settings.lease_seconds,
             max_attempts=settings.max_attempts,
             blocklist_failures=settings.blocklist_failures,
+            forget_offline_seconds=settings.worker_forget_seconds,
         )
 
     # -- jobs ---------------------------------------------------------------------------
@@ -213,21 +219,29 @@ class Queue(Accounting, WorkerRegistration, QueueStats, RenderCacheIndex):
         return self.scripts.delete(args=[self.prefix, job_id])
 
     # -- worker side ------------------------------------------------------------------------
-    def claim(self, worker: str, scan: int = 64, held: Iterable[Task] = ()) -> tuple[Task | None, str]:
+    def claim(self, worker: str, scan: int = 64, held: Iterable[Task] = (), tags: Iterable[str] = ()) -> tuple[Task | None, str]:
         """The highest-priority task (an expired one first), or (None, doorbell id to wait from).
 
         ``held`` are the tasks the worker still has in hand (uploading, waiting to
         upload): if their leases lapsed, the claim renews them instead of taking them over.
+        ``tags`` are the worker's: a job that requires tags is claimed only by a worker with all of them.
         """
+        task, doorbell, _ = self.claim_for(worker, scan, held, tags)
+        return task, doorbell
+
+    def claim_for(
+        self, worker: str, scan: int = 64, held: Iterable[Task] = (), tags: Iterable[str] = ()
+    ) -> tuple[Task | None, str, str | None]:
+        """`claim`, and why nothing was handed out: 'draining' or 'disabled' (the worker's control mark), else None."""
         fences = new_fence(), new_fence()
         while fences[0] == fences[1]:
             fences = fences[0], new_fence()
         mine = ",".join(f"{t.stream} {t.entry_id}" for t in held)
-        res = self.scripts.claim(args=[self.prefix, worker, self.lease_ms, self.max_attempts, int(scan), *fences, mine])
+        res = self.scripts.claim(args=[self.prefix, worker, self.lease_ms, self.max_attempts, int(scan), *fences, mine, ",".join(tags)])
         if res[0] == "":
-            return None, res[1]
+            return None, res[1], res[2] if len(res) > 2 else None
         sk, eid, jid, n, fence, attempts, ticket, kind = res
-        return Task(jid, int(n), fence, int(attempts), sk, eid, int(ticket), kind), ""
+        return Task(jid, int(n), fence, int(attempts), sk, eid, int(ticket), kind), "", None
 
     def wait_for_work(self, after: str, timeout: float) -> bool:
         """Block until the doorbell rings after ``after`` (or the timeout); True if it rang."""

@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from ..jobs import Job, JobState, PhotonTaskInfo, TileCounts, TileInfo, TileState, WorkerInfo
+from ..jobs import Job, JobState, PhotonTaskInfo, TileCounts, TileInfo, TileState, WorkerInfo, WorkerState
 from ..users import owner_name
 
 
@@ -78,22 +78,28 @@ def job_from(h: dict, log: list[str], blocklist: list[str], tiles_hash: dict | N
         log=log,
         blocklist=blocklist,
         render_seconds=float(rs) if rs else None,
+        require_tags=[t for t in (h.get("require_tags") or "").split(",") if t],
+        suspended=h.get("suspended") == "1",
         warnings=json.loads(h.get("warnings") or "[]"),
         tiles=tiles,
         photon_tasks=photon_tasks,
     )
 
 
-def worker_from(wid: str, score: float, h: dict, now: float, lease_ms: int) -> WorkerInfo:
-    """A worker from its heartbeat hash; ``score`` is its last heartbeat (ms), ``now`` the Redis clock (s)."""
+def worker_from(wid: str, score: float, h: dict, now: float, lease_ms: int, mark: str | None = None) -> WorkerInfo:
+    """A worker from its heartbeat hash; ``score`` is its last heartbeat (ms), ``now`` the Redis clock (s),
+    ``mark`` its control mark (draining, disabled: see `worker_control`)."""
     last = score / 1000.0
+    alive = now - last < lease_ms / 1000.0
+    state = WorkerState.offline if not alive else WorkerState(mark) if mark in ("draining", "disabled") else None
+    busy = bool(h.get("job"))
     return WorkerInfo(
         id=wid,
         host=h.get("host", ""),
         pid=int(h["pid"]) if h.get("pid") else None,
         device=h.get("device", ""),
         compute_units=int(h["compute_units"]) if h.get("compute_units") else None,
-        alive=now - last < lease_ms / 1000.0,
+        alive=alive,
         last_seen=last,
         started_at=ms_to_s(h.get("started_at")),
         job=h.get("job") or None,
@@ -102,4 +108,7 @@ def worker_from(wid: str, score: float, h: dict, now: float, lease_ms: int) -> W
         tiles_done=int(h.get("tiles_done", 0)),
         tiles_failed=int(h.get("tiles_failed", 0)),
         scenes_built=int(h.get("scenes_built", 0)),
+        tags=[t for t in (h.get("tags") or "").split(",") if t],
+        state=state or (WorkerState.busy if busy else WorkerState.idle),
+        hung_recoveries=int(h.get("hung_recoveries", 0)),
     )

@@ -42,6 +42,8 @@ SCRIPT_NAMES = (
     "owned_count",
     "own",
     "index_owners",
+    "job_control",
+    "worker_control",
 )
 
 
@@ -52,10 +54,10 @@ def lua_file(name: str) -> str:
 
 
 def source(name: str) -> str:
-    """The full source of script ``name``: the prelude, then its own file."""
+    """The full source of script ``name``: the prelude and the job gates, then its own file."""
     if name not in SCRIPT_NAMES:
         raise ValueError(f"unknown script {name!r}")
-    return lua_file("prelude") + "\n" + lua_file(name)
+    return lua_file("prelude") + "\n" + lua_file("job_gates") + "\n" + lua_file(name)
 
 
 class Scripts:
@@ -79,6 +81,8 @@ class Scripts:
     owned_count: Script
     own: Script
     index_owners: Script
+    job_control: Script
+    worker_control: Script
 
     def __init__(self, client):
         for name in SCRIPT_NAMES:

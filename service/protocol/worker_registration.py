@@ -30,8 +30,9 @@ class WorkerRegistration(QueueClient):
         flat: list[Any] = []
         for k, v in info.items():
             flat += [k, "" if v is None else v]
-        ttl = self.lease_ms * 10
-        self.scripts.heartbeat(args=[self.prefix, worker, ttl, ttl, self.lease_ms, *flat])
+        prune = getattr(self, "forget_ms", self.lease_ms * 10)  # offline this long: forgotten (worker_forget_seconds)
+        ttl = max(self.lease_ms * 10, prune)
+        self.scripts.heartbeat(args=[self.prefix, worker, ttl, prune, self.lease_ms, *flat])
 
     def clock(self) -> dict[str, int]:
         """The queue's own heartbeat: seen (ms, last worker-facing script), grace_until (ms), outages seen."""
@@ -51,4 +52,9 @@ class WorkerRegistration(QueueClient):
         p = self.r.pipeline(transaction=False)
         for wid, _ in rows:
             p.hgetall(self._k("worker", wid))
-        return [worker_from(wid, score, h, now, self.lease_ms) for (wid, score), h in zip(rows, p.execute(), strict=False)]
+        p.hgetall(self._k("worker-control"))
+        out = p.execute()
+        marks = out.pop()
+        workers = [worker_from(wid, score, h, now, self.lease_ms, marks.get(wid)) for (wid, score), h in zip(rows, out, strict=False)]
+        # Live workers first, then the offline ones; each by id.
+        return sorted(workers, key=lambda w: (not w.alive, w.id))

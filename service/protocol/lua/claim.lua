@@ -1,4 +1,5 @@
--- ARGV: P, worker, lease_ms, max_attempts, scan, fence, other fence, held ("stream entry,stream entry,...")
+-- ARGV: P, worker, lease_ms, max_attempts, scan, fence, other fence, held ("stream entry,stream entry,..."),
+-- the worker's tags ("a,b")
 local worker, lease_ms, max_attempts, scan = ARGV[2], tonumber(ARGV[3]), tonumber(ARGV[4]), tonumber(ARGV[5])
 local fence_a, fence_b = ARGV[6], ARGV[7]
 if not (count_arg(lease_ms) and count_arg(max_attempts) and count_arg(scan)) then return redis.error_reply('claim: bad numbers') end
@@ -7,6 +8,13 @@ local held = {}
 for item in string.gmatch(ARGV[8] or '', '[^,]+') do held[item] = true end
 touch(lease_ms)
 local blocked = {}
+local wtags = tag_set(ARGV[9])
+-- A draining or disabled worker gets nothing (third field: why).
+local control = worker_control(worker)
+if control == 'draining' or control == 'disabled' then
+  local last = redis.call('XREVRANGE', P .. ':doorbell', '+', '-', 'COUNT', 1)
+  return {'', last[1] and last[1][1] or '0-0', control}
+end
 
 local function adopt(sk, e, takeover)
   local id, arr = e[1], e[2]
@@ -30,6 +38,15 @@ local function adopt(sk, e, takeover)
     return nil
   end
   if redis.call('SISMEMBER', jk .. ':blocklist', worker) == 1 then
+    table.insert(blocked, {sk, id, arr, jid, n, kind})
+    return nil
+  end
+  if is_suspended(jk) then
+    park(sk, id, jid, kind, n)
+    return nil
+  end
+  -- A job this worker lacks the tags for goes back behind the others, as for a blocklist.
+  if not tags_fit(jk, wtags) then
     table.insert(blocked, {sk, id, arr, jid, n, kind})
     return nil
   end

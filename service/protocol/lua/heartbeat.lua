@@ -14,5 +14,6 @@ redis.call('PEXPIRE', wk, ttl)
 for _, w in ipairs(redis.call('ZRANGEBYSCORE', P .. ':workers', '-inf', NOW - prune)) do
   redis.call('ZREM', P .. ':workers', w)
   redis.call('DEL', P .. ':worker:' .. w)
+  redis.call('HDEL', P .. ':worker-control', w)
 end
 return NOW
