@@ -47,6 +47,10 @@ SCRIPT_NAMES = (
 )
 
 
+PRELUDES = ("prelude", "job_gates")
+"""The files every script starts with, in order (shared helpers; no script of their own)."""
+
+
 @cache
 def lua_file(name: str) -> str:
     """The text of ``lua/<name>.lua``."""
@@ -57,7 +61,7 @@ def source(name: str) -> str:
     """The full source of script ``name``: the prelude and the job gates, then its own file."""
     if name not in SCRIPT_NAMES:
         raise ValueError(f"unknown script {name!r}")
-    return lua_file("prelude") + "\n" + lua_file("job_gates") + "\n" + lua_file(name)
+    return "\n".join([*(lua_file(p) for p in PRELUDES), lua_file(name)])
 
 
 class Scripts:
