@@ -172,12 +172,13 @@ def _submit(
     client_token: str | None,
     allow_outside: bool,
     no_cache: bool = False,
+    require_tags: str | None = None,
 ) -> dict:
     from .client import apply_overrides, load_scene_file, prepare_scene
 
     data = apply_overrides(load_scene_file(scene_path), spp)
     data = prepare_scene(data, scene_path.parent, client, settings.limits, allow_outside=allow_outside)
-    return client.submit(data, priority=priority, client_token=client_token, no_cache=no_cache)
+    return client.submit(data, priority=priority, client_token=client_token, no_cache=no_cache, require_tags=require_tags)
 
 
 def _watch(client, job_id: str, quiet: bool = False) -> dict:
@@ -259,6 +260,9 @@ def submit(
     wait: bool = typer.Option(False, "--wait", help="watch until the job ends"),
     allow_outside: bool = typer.Option(False, "--allow-outside-files", help=_ALLOW_OUTSIDE_HELP),
     no_cache: bool = typer.Option(False, "--no-cache", help="render again even if you have a done job of this scene"),
+    require_tags: str | None = typer.Option(
+        None, "--require-tags", help="comma-separated worker tags (big-mem,avx512): only workers with all of them render it"
+    ),
     resolution: str | None = _RESOLUTION,
     camera: str | None = _CAMERA,
     integrator: str | None = _INTEGRATOR,
@@ -273,9 +277,9 @@ def submit(
     with _client(settings) as client:
         if format_of(scene) is not None:
             options = options_of(spp, resolution, camera, integrator, defines)
-            res = submit_importable(client, scene, options, settings.limits, priority, client_token)
+            res = submit_importable(client, scene, options, settings.limits, priority, client_token, require_tags)
         else:
-            res = _submit(settings, client, scene, priority, spp, client_token, allow_outside, no_cache)
+            res = _submit(settings, client, scene, priority, spp, client_token, allow_outside, no_cache, require_tags)
         out.print(res["id"])
         if wait:
             raise typer.Exit(_report_end(_watch(client, res["id"])))
@@ -300,7 +304,9 @@ def status(
             table = Table("id", "name", "state", "priority", "tiles", "error")
             for j in page["jobs"]:
                 c = j["counts"]
-                table.add_row(j["id"], j["name"], j["state"], str(j["priority"]), f"{c['done']}/{c['total']}", (j.get("error") or "")[:60])
+                state = j["state"] + (" (suspended)" if j.get("suspended") else "")
+                note = j.get("error") or j.get("waiting_for") or ""
+                table.add_row(j["id"], j["name"], state, str(j["priority"]), f"{c['done']}/{c['total']}", note[:60])
             out.print(table)
             return
         j = client.job(job)
@@ -324,6 +330,12 @@ def status(
                 f"{pc['failed']} failed",
                 highlight=False,
             )
+        if j.get("require_tags"):
+            out.print(f"  requires worker tags: {','.join(j['require_tags'])}", highlight=False)
+        if j.get("suspended"):
+            out.print("  [yellow]suspended[/]: tiles in hand finish, no new ones start (clfarm resume)", highlight=False)
+        if j.get("waiting_for"):
+            out.print(f"  [yellow]waiting:[/] {j['waiting_for']}", highlight=False)
         if j.get("error"):
             out.print(f"[red]error:[/] {j['error']}", highlight=False)
         for t in j.get("photon_tasks") or []:
@@ -347,6 +359,9 @@ def status(
 def watch(ctx: typer.Context, job: str = typer.Argument(...)):
     """Live tile progress from the job's event stream, until it ends."""
     with _client(_settings(ctx)) as client:
+        first = client.job(job)
+        if first.get("waiting_for"):
+            console.print(f"[yellow]{job} waiting: {first['waiting_for']}[/]", highlight=False)
         raise typer.Exit(_report_end(_watch(client, job)))
 
 
@@ -384,25 +399,119 @@ def retry(ctx: typer.Context, job: str = typer.Argument(...)):
 
 @app.command()
 @_fail_on_errors
+def delete(ctx: typer.Context, job: str = typer.Argument(...)):
+    """Delete a job with its tiles and image (in any state but assembling; workers drop its tiles in hand)."""
+    with _client(_settings(ctx)) as client:
+        client.delete(job)
+        out.print(f"{job} deleted")
+
+
+@app.command()
+@_fail_on_errors
+def priority(ctx: typer.Context, job: str = typer.Argument(...), value: int = typer.Argument(..., min=0, max=100, help="0-100")):
+    """Change a queued or running job's priority: its queued tiles are reordered at once."""
+    with _client(_settings(ctx)) as client:
+        out.print(f"{job} priority {client.patch_job(job, priority=value)['priority']}")
+
+
+@app.command()
+@_fail_on_errors
+def suspend(ctx: typer.Context, job: str = typer.Argument(...)):
+    """Suspend a job: its tiles in hand finish, no new ones start."""
+    with _client(_settings(ctx)) as client:
+        j = client.patch_job(job, suspended=True)
+        out.print(f"{job} {j['state']}, suspended")
+
+
+@app.command()
+@_fail_on_errors
+def resume(ctx: typer.Context, job: str = typer.Argument(...)):
+    """Resume a suspended job."""
+    with _client(_settings(ctx)) as client:
+        j = client.patch_job(job, suspended=False)
+        out.print(f"{job} {j['state']}, resumed")
+
+
+workers_app = typer.Typer(no_args_is_help=False, help="The farm's workers (live ones first); drain, disable, enable, remove.")
+app.add_typer(workers_app, name="workers")
+
+
+@workers_app.callback(invoke_without_command=True)
+@_fail_on_errors
 def workers(ctx: typer.Context, as_json: bool = typer.Option(False, "--json")):
-    """The farm's workers and what they are rendering."""
+    """The farm's workers (live ones first) and what they are doing; see the commands for operating them."""
+    if ctx.invoked_subcommand is not None:
+        return
     with _client(_settings(ctx)) as client:
         rows = client.workers()
         if as_json:
             out.print_json(json.dumps(rows))
             return
-        table = Table("id", "alive", "device", "job", "task", "done", "failed")
-        for w in rows:
-            table.add_row(
-                w["id"],
-                "yes" if w["alive"] else "no",
-                w["device"],
-                w.get("job") or "",
-                _worker_task(w),
-                str(w["tiles_done"]),
-                str(w["tiles_failed"]),
-            )
-        out.print(table)
+        out.print(workers_table(rows))
+
+
+def workers_table(rows: list[dict], now: float | None = None) -> Table:
+    """The workers as a table that fits 80 columns: long ids and devices are cut short with an ellipsis."""
+    import time
+
+    now = time.time() if now is None else now
+    table = Table("id", "state", "tags", "task", "done", "fail", "seen", "device", pad_edge=False, box=None)
+    for col, width in zip(table.columns, (18, 8, 10, 12, 4, 4, 5, None), strict=True):
+        col.no_wrap, col.overflow = True, "ellipsis"
+        col.max_width = width
+    table.columns[-1].max_width = 14
+    for w in rows:
+        task = _worker_task(w)
+        table.add_row(
+            w["id"],
+            w.get("state") or ("idle" if w["alive"] else "offline"),
+            ",".join(w.get("tags") or []),
+            f"{w['job']} {task}".strip() if w.get("job") else task,
+            str(w["tiles_done"]),
+            str(w["tiles_failed"]),
+            _age(now - w["last_seen"]),
+            w["device"],
+        )
+    return table
+
+
+def _age(seconds: float) -> str:
+    s = max(0, int(seconds))
+    return f"{s}s" if s < 120 else f"{s // 60}m" if s < 7200 else f"{s // 3600}h"
+
+
+def _control_worker(ctx: typer.Context, worker_id: str, action: str) -> None:
+    with _client(_settings(ctx)) as client:
+        w = client.control_worker(worker_id, action)
+        out.print(f"{worker_id} {'removed' if w is None else w['state']}")
+
+
+@workers_app.command("drain")
+@_fail_on_errors
+def workers_drain(ctx: typer.Context, worker_id: str = typer.Argument(..., metavar="ID")):
+    """Finish the tile in hand, then claim nothing more; the worker exits once done."""
+    _control_worker(ctx, worker_id, "drain")
+
+
+@workers_app.command("disable")
+@_fail_on_errors
+def workers_disable(ctx: typer.Context, worker_id: str = typer.Argument(..., metavar="ID")):
+    """Give back the tile in hand at once and claim nothing until enabled."""
+    _control_worker(ctx, worker_id, "disable")
+
+
+@workers_app.command("enable")
+@_fail_on_errors
+def workers_enable(ctx: typer.Context, worker_id: str = typer.Argument(..., metavar="ID")):
+    """Undo drain or disable."""
+    _control_worker(ctx, worker_id, "enable")
+
+
+@workers_app.command("remove")
+@_fail_on_errors
+def workers_remove(ctx: typer.Context, worker_id: str = typer.Argument(..., metavar="ID")):
+    """Forget an offline worker (offline ones are forgotten after worker_forget_seconds anyway)."""
+    _control_worker(ctx, worker_id, "remove")
 
 
 def _worker_task(w: dict) -> str:
@@ -445,15 +554,27 @@ def serve(
 
 
 @app.command()
-def worker(ctx: typer.Context):
+def worker(
+    ctx: typer.Context,
+    tags: str | None = typer.Option(
+        None, "--tags", envvar="CLFARM_WORKER_TAGS", help="its tags, comma-separated (big-mem,avx512): jobs that require tags need them all"
+    ),
+):
     """Run a worker (needs CLFARM_REDIS_URL, CLFARM_REDIS_PASSWORD unless the URL has it, and CLFARM_URL; waits for both with backoff).
 
     CLFARM_WORKER_TOKEN is its token, CLFARM_WORKER_ID its name, CLFARM_ASSET_CACHE_DIR its asset cache.
     """
     from worker.loop import run
 
+    from .worker_tags import parse_tags, tags_text
+
+    try:
+        tags = tags_text(parse_tags(tags, "--tags"))
+    except ValueError as e:
+        console.print(f"[red]{e}[/]", highlight=False)
+        raise typer.Exit(EXIT_BAD_INPUT) from None
     os.umask(0o077)  # its asset cache is the farm's only
-    run(_settings(ctx))
+    run(_settings(ctx, worker_tags=tags))
 
 
 @contextlib.contextmanager

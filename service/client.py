@@ -79,12 +79,16 @@ class FarmClient:
             "sha256"
         ]
 
-    def submit(self, scene: dict, priority: int = 50, client_token: str | None = None, no_cache: bool = False) -> dict:
+    def submit(
+        self, scene: dict, priority: int = 50, client_token: str | None = None, no_cache: bool = False, require_tags: str | None = None
+    ) -> dict:
         params: dict[str, Any] = {"priority": priority}
         if client_token:
             params["client_token"] = client_token
         if no_cache:
             params["no_cache"] = "true"
+        if require_tags:
+            params["require_tags"] = require_tags
         return self._json("POST", "/v1/jobs", params=params, content=json.dumps(scene), headers={"content-type": "application/json"})
 
     def job(self, job_id: str, tiles: bool = True) -> dict:
@@ -107,8 +111,23 @@ class FarmClient:
     def delete(self, job_id: str) -> None:
         self._json("DELETE", f"/v1/jobs/{job_id}")
 
+    def patch_job(self, job_id: str, priority: int | None = None, suspended: bool | None = None) -> dict:
+        """Change a job's priority and/or suspend (True) or resume (False) it."""
+        body: dict[str, Any] = {}
+        if priority is not None:
+            body["priority"] = priority
+        if suspended is not None:
+            body["suspended"] = suspended
+        return self._json("PATCH", f"/v1/jobs/{job_id}", json=body)
+
     def workers(self) -> list[dict]:
         return self._json("GET", "/v1/workers")
+
+    def control_worker(self, worker_id: str, action: str) -> dict | None:
+        """``drain``, ``disable``, ``enable`` (the worker as it is now) or ``remove`` (None)."""
+        if action == "remove":
+            return self._json("DELETE", f"/v1/workers/{worker_id}")
+        return self._json("POST", f"/v1/workers/{worker_id}/{action}")
 
     def download(self, path: str, out: Path) -> int:
         """Stream a result to ``out`` atomically; returns its size."""

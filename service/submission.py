@@ -82,6 +82,7 @@ class Submission:
         owner: str,
         may_use: Callable[[str], bool] | None = None,
         no_cache: bool = False,
+        require_tags: tuple[str, ...] = (),
     ) -> Submitted:
         """Validate, store and enqueue; ``owner`` is whose job it is (and whose limit it counts against),
         ``may_use(sha256)`` says whether the submitter may name that asset (None: any); ``no_cache``
@@ -110,6 +111,8 @@ class Submission:
         }
         if warnings:
             fields["warnings"] = json.dumps(warnings)
+        if require_tags:
+            fields["require_tags"] = ",".join(require_tags)  # only workers with all of them claim its tasks
         stages, n_photon = stages_of(scene, len(tiles), fields)
         with self._owner_lock:
             self._check_queued_limit(owner)

@@ -22,7 +22,7 @@ FAULTY_ENV = {"PYTHONPATH": f"{TESTS}{os.pathsep}{REPO}"}
 
 
 def test_a_hung_tile_times_out_its_worker_exits_and_the_supervisor_restarts_it(farm_factory):
-    farm = farm_factory(workers=0, lease=2.0, tile_timeout_seconds=1.5, max_attempts=2)
+    farm = farm_factory(workers=0, lease=2.0, tile_timeout_seconds=1.5, max_attempts=2, max_hung_recoveries=0)
     farm.add_worker(module="faulty_worker", FAULTY_TILES="none", FAULTY_HANG_TILES="0", CLFARM_WORKER_ID="hangs", **FAULTY_ENV)
     farm.wait_workers(1)
     jid = farm.client.submit(tiny_scene(spp=4))["id"]

@@ -27,13 +27,23 @@ job's scene.
 * SIGTERM (or SIGINT) releases the current tile at the next sample pass (it
   goes straight back to the queue, not counted as an attempt) and exits; a
   second one exits at once (the lease then hands the tile on).
-* A task still running after ``tile_timeout_seconds`` stops being renewed and
-  fails (an attempt; the job fails once they are used up, with "tile N
-  exceeded tile_timeout_seconds"). A render that reaches its next sample pass
-  stops there and the worker goes on; a kernel that does not return within a
-  short grace cannot be interrupted, so the lease thread records the failure
-  and exits the process with code 75 (`EXIT_TASK_TIMEOUT`) for its supervisor
-  (`clfarm up`, docker's restart policy, systemd) to start a fresh one.
+* A task still running after ``tile_timeout_seconds``, or a tile whose render
+  reports no sample pass for ``tile_stall_seconds`` (hung), stops being renewed
+  and fails with that reason (an attempt; the job fails once they are used up,
+  with "tile N exceeded tile_timeout_seconds" or "tile N made no progress").
+  A render that reaches its next sample pass stops there and the worker goes
+  on. The render runs in a thread of its own, so a kernel that does not return
+  within a short grace is abandoned: the lease thread records the failure, and
+  the worker drops its resident scenes, opens a fresh OpenCL context and queue
+  and goes on with the next task (`hung_recoveries` counts these). After
+  ``max_hung_recoveries`` of them (abandoned threads may still hold the device)
+  the next one exits the process with code 75 (`EXIT_TASK_TIMEOUT`) for its
+  supervisor (`clfarm up`, docker's restart policy, systemd) to start a fresh one.
+* Tags (``worker_tags``, ``clfarm worker --tags``) go with every claim: the
+  queue hands this worker only jobs whose required tags it has.
+* Operators drain or disable a worker (`service.protocol.worker_control`):
+  draining, it finishes the task in hand and its upload, then exits with code
+  0; disabled, it gives the task in hand back at once and idles until enabled.
 """
 
 from __future__ import annotations
@@ -59,6 +69,7 @@ from service.backoff import exponential, failure, next_sleep
 from service.protocol.queue import Queue, Task, connect
 from service.scene import tile_grid, validate_scene
 from service.settings import Settings, get_settings
+from service.worker_tags import parse_tags
 
 from .api_client import ApiClient, ApiRefused, GaveUp
 from .assets import AssetSource
@@ -98,6 +109,10 @@ class _InFlight:
     uploaded: threading.Event = field(default_factory=threading.Event)  # the API stored it: nothing left to renew
     timed_out: threading.Event = field(default_factory=threading.Event)
     started: float = field(default_factory=time.monotonic)
+    last_progress: float = field(default_factory=time.monotonic)  # a sample pass done (or the scene ready)
+    scene_ready: bool = False
+    timeout_reason: str = ""  # why it timed out: "timeout" (tile_timeout_seconds) or "stall" (tile_stall_seconds)
+    abandoned: threading.Event = field(default_factory=threading.Event)  # its render hung: the worker goes on without it
     grace_until: float = 0.0
     progress: str = ""
     _settled: bool = False
@@ -131,6 +146,9 @@ class Worker:
         self.ring = _Ring()
         logging.getLogger("clfarm").addHandler(self.ring)
         self.tiles_done = 0
+        self.tags = parse_tags(s.worker_tags, "worker_tags")
+        self.mark: str | None = None  # the operator's control mark: draining, disabled (see service.protocol.worker_control)
+        self.hung_recoveries = 0
 
     # -- process ----------------------------------------------------------------------
     def install_signals(self) -> None:
@@ -155,7 +173,10 @@ class Worker:
         idle_wait = max(0.05, min(2.0, self.settings.lease_seconds / 2))
         try:
             while not self.stopping.is_set():
-                task, doorbell = self._claim()
+                task, doorbell, refused = self._claim()
+                if refused == "draining":
+                    self._drained()
+                    break
                 if task is None:
                     if doorbell is not None:
                         self._redis(functools.partial(self.queue.wait_for_work, doorbell, idle_wait))
@@ -202,11 +223,20 @@ class Worker:
         """The tasks in hand besides the one rendering: their lapsed leases are renewed by a claim, not taken over."""
         return [cur.task for cur in (self.current, self.waiting, self.uploading) if cur is not None and not cur.uploaded.is_set()]
 
-    def _claim(self) -> tuple[Task | None, str | None]:
+    def _claim(self) -> tuple[Task | None, str | None, str | None]:
         try:
-            return self._redis(lambda: self.queue.claim(self.id, held=self._held()))
+            return self._redis(lambda: self.queue.claim_for(self.id, held=self._held(), tags=self.tags))
         except GaveUp:
-            return None, None
+            return None, None, None
+
+    def _drained(self) -> None:
+        """Drained: the last upload finishes, the mark goes, the worker exits (code 0)."""
+        self.wait_upload()
+        log.info("worker %s drained: exiting", self.id)
+        try:
+            self._redis(lambda: self.queue.control_worker(self.id, "drained"), patience=self.settings.lease_seconds)
+        except (redis.RedisError, GaveUp):
+            pass
 
     # -- the lease thread ---------------------------------------------------------------------
     def _info(self) -> dict:
@@ -220,6 +250,8 @@ class Worker:
             "tile": cur.task.tile if cur and cur.task.kind == "tile" else "",
             "photon_task": cur.task.tile if cur and cur.task.kind == "photon" else "",
             "scenes_built": self.cache.builds,
+            "tags": ",".join(self.tags),
+            "hung_recoveries": self.hung_recoveries,
         }
 
     def _lease_loop(self) -> None:
@@ -232,6 +264,7 @@ class Worker:
                     log.exception("watching the timeout of %s failed", current.task.name)
             try:
                 self.queue.heartbeat(self.id, self._info())
+                self._follow_mark(current)
                 if current is not None and not current.timed_out.is_set():
                     self._renew(current)
                 # Every task this worker holds keeps its lease: one rendering, one waiting
@@ -243,17 +276,40 @@ class Worker:
                 log.debug("lease thread: Redis unreachable (%s)", e)
             time.sleep(self.interval)
 
+    def _follow_mark(self, current: _InFlight | None) -> None:
+        """Read the operator's mark; disabled, the task being rendered stops at its next pass and goes back."""
+        mark = self.queue.worker_mark(self.id)
+        if mark != self.mark:
+            log.info("worker %s: %s", self.id, mark or "enabled")
+            self.mark = mark
+        if mark == "disabled" and current is not None and not current.cancelled.is_set():
+            log.info("worker disabled: giving back %s of job %s", current.task.name, current.task.job)
+            current.cancelled.set()
+
     # -- the per-task timeout ----------------------------------------------------------------
     def _timeout_message(self, cur: _InFlight) -> str:
+        now = time.monotonic()
+        if cur.timeout_reason == "stall":
+            return (
+                f"{cur.task.name} made no progress for {now - cur.last_progress:.1f} s "
+                f"(tile_stall_seconds={self.settings.tile_stall_seconds:g}; hung) on worker {self.id}"
+            )
         return (
             f"{cur.task.name} exceeded tile_timeout_seconds={self.settings.tile_timeout_seconds:g} "
-            f"(running for {time.monotonic() - cur.started:.1f} s on worker {self.id})"
+            f"(running for {now - cur.started:.1f} s on worker {self.id})"
         )
 
     def _watch_timeout(self, cur: _InFlight) -> None:
         now = time.monotonic()
-        if now - cur.started < self.settings.tile_timeout_seconds:
-            return
+        if not cur.timed_out.is_set():
+            if now - cur.started >= self.settings.tile_timeout_seconds:
+                cur.timeout_reason = "timeout"
+            elif cur.scene_ready and cur.task.kind == "tile" and now - cur.last_progress >= self.settings.tile_stall_seconds:
+                # From the scene being ready (a build is bounded by tile_timeout_seconds alone); photon
+                # tasks report no passes: only their run time is bounded.
+                cur.timeout_reason = "stall"
+            else:
+                return
         if not cur.timed_out.is_set():
             # Stop renewing; a render that reaches its next sample pass stops there.
             log.error("job %s: %s; stopping it", cur.task.job, self._timeout_message(cur))
@@ -265,7 +321,16 @@ class Worker:
         self._abandon_hung(cur)
 
     def _abandon_hung(self, cur: _InFlight) -> None:
-        """The kernel did not return: record the failure, let an upload in flight finish, exit."""
+        """The kernel did not return: record the failure; the main thread goes on with a fresh device
+        context (`_recover_device`), or, past ``max_hung_recoveries``, let an upload in flight finish and exit."""
+        if self.hung_recoveries < self.settings.max_hung_recoveries:
+            message = self._timeout_message(cur)
+            log.error("job %s: %s; abandoning its render and going on with a fresh device context", cur.task.job, message)
+            try:
+                self._fail(cur, TaskTimeout(message), with_traceback=False, give_up_when_stopping=False)
+            finally:
+                cur.abandoned.set()
+            return
         try:
             message = self._timeout_message(cur)
             log.error(
@@ -340,22 +405,20 @@ class Worker:
 
         def on_pass(done: int, total: int) -> None:
             cur.progress = f"{done}/{total}"
+            cur.last_progress = time.monotonic()
 
         keep_trying = lambda: not should_stop()  # noqa: E731
         mine = True
         try:
             try:
-                renderer, grid = self.cache.get(task.job, lambda: self._build(task.job, keep_trying))
-                if task.kind == "photon":
-                    send, seconds = self._trace_photons(renderer, task, should_stop)
-                else:
-                    send, seconds = self._render_tile(renderer, grid, task, should_stop, on_pass)
+                send, seconds = self._render_apart(cur, keep_trying, should_stop, on_pass)
             finally:
                 self.current = None
                 mine = cur.settle()
         except (RenderCancelled, GaveUp):
             if not mine:
-                return  # the lease thread gave up on this task and is exiting the process
+                self._after_hung(cur)
+                return
             if cur.timed_out.is_set():
                 self._fail(cur, TaskTimeout(self._timeout_message(cur)), with_traceback=False)
             else:
@@ -364,8 +427,11 @@ class Worker:
         except Exception as e:  # the task failed; the queue decides between retry and failing the job
             if mine:
                 self._fail(cur, e)
+            else:
+                self._after_hung(cur)
             return
         if not mine:
+            self._after_hung(cur)
             return
         # Encode and upload in the background while the next task renders (one upload
         # at a time): the device does not idle for the HTTP round trip. The lease
@@ -378,6 +444,58 @@ class Worker:
         self.uploading = cur
         self._upload_thread = threading.Thread(target=self._upload, args=(cur, send, seconds), name="upload", daemon=True)
         self._upload_thread.start()
+
+    def _render_apart(self, cur: _InFlight, keep_trying, should_stop, on_pass):
+        """Build (once per job) and render the task in a thread of its own; (send, seconds).
+
+        The main thread waits for it, or stops waiting once the lease thread has
+        abandoned a hung render (`_abandon_hung`): that thread may never return, so
+        it works on the scene cache and device of its start, which the worker replaces.
+        """
+        from .render import RenderCancelled
+
+        task, cache = cur.task, self.cache
+        outcome: dict = {}
+
+        def body() -> None:
+            try:
+                renderer, grid = cache.get(task.job, lambda: self._build(task.job, keep_trying))
+                cur.last_progress = time.monotonic()  # the scene is ready: the no-progress clock starts here
+                cur.scene_ready = True
+                if task.kind == "photon":
+                    outcome["value"] = self._trace_photons(renderer, task, should_stop)
+                else:
+                    outcome["value"] = self._render_tile(renderer, grid, task, should_stop, on_pass)
+            except BaseException as e:  # handed to the main thread as it was raised
+                outcome["error"] = e
+
+        thread = threading.Thread(target=body, name=f"render {task.job} {task.name}", daemon=True)
+        thread.start()
+        while thread.is_alive() and not cur.abandoned.is_set():
+            thread.join(0.05)
+        if cur.abandoned.is_set() and thread.is_alive():
+            raise RenderCancelled(f"{task.name} abandoned (hung)")
+        if "error" in outcome:
+            raise outcome["error"]
+        return outcome["value"]
+
+    def _after_hung(self, cur: _InFlight) -> None:
+        """The lease thread gave up on this task (and recorded its failure): recover the device, go on."""
+        cur.abandoned.wait()  # it has recorded the failure (or is exiting the process)
+        self._recover_device()
+
+    def _recover_device(self) -> None:
+        """A fresh OpenCL context and queue, and no resident scenes (their buffers live on the old context)."""
+        from .device import open_device
+
+        self.hung_recoveries += 1
+        self.cache = SceneCache(self.settings.scene_cache_size)
+        try:
+            self.device = open_device(self.settings)
+        except Exception:
+            log.exception("a fresh device context could not be opened: exiting with code %d", EXIT_TASK_TIMEOUT)
+            os._exit(EXIT_TASK_TIMEOUT)
+        log.info("worker %s: fresh device context after a hung render (%d so far)", self.id, self.hung_recoveries)
 
     def _render_tile(self, renderer, grid, task: Task, should_stop, on_pass):
         film = renderer.scene.film

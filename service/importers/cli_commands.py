@@ -85,7 +85,9 @@ class RecordingSource(FolderSource):
         return found
 
 
-def submit_importable(client, scene: Path, options: Options, limits: Limits, priority: int, client_token: str | None) -> dict:
+def submit_importable(
+    client, scene: Path, options: Options, limits: Limits, priority: int, client_token: str | None, require_tags: str | None = None
+) -> dict:
     """Upload a .gltf/.glb/.xml and the files it references and submit it as an import request."""
     fmt = format_of(scene)
     try:
@@ -111,4 +113,4 @@ def submit_importable(client, scene: Path, options: Options, limits: Limits, pri
     request = {"import": {"format": fmt, "asset": client.upload_asset(data), "files": files, "name": Path(scene).name}}
     if overrides:
         request["overrides"] = overrides
-    return client.submit(request, priority=priority, client_token=client_token)
+    return client.submit(request, priority=priority, client_token=client_token, require_tags=require_tags)

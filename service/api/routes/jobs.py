@@ -1,4 +1,4 @@
-"""Jobs: submit a Scene, list, inspect, cancel, retry, delete.
+"""Jobs: submit a Scene, list, inspect, change (priority, suspension), cancel, retry, delete.
 
 ``POST /v1/jobs`` reads the raw JSON body itself (not through FastAPI's body
 parsing) and hands it to the submit use case (`service.submission`), so that a
@@ -11,11 +11,13 @@ invalid reaches a worker.
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Path, Query, Request, Response
+from fastapi import APIRouter, Body, Depends, Path, Query, Request, Response
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictInt, model_validator
 
 from ...jobs import DEFAULT_PRIORITY, MAX_PRIORITY, MIN_PRIORITY, Job, JobList, JobState, SubmitResult
 from ...submission import Refused, Submission
 from ...users import User
+from ...worker_tags import parse_tags
 from ..deps import (
     ApiError,
     Farm,
@@ -66,7 +68,7 @@ def _job_or_404(farm: Farm, job_id: str, tiles: bool = True, user: User | None =
     job = farm.queue.get_job(job_id, tiles=tiles)
     if job is None or (user is not None and not may_read_job(user, job.owner)):
         raise ApiError(404, f"job {job_id} not found")
-    return job
+    return farm.queue.explain_waits([job])[0]
 
 
 @router.post(
@@ -93,17 +95,28 @@ async def submit_job(
     no_cache: bool = Query(
         default=False, description="render even when the render cache has this user's done job of the same scene (see SubmitResult.cached)"
     ),
+    require_tags: str | None = Query(
+        default=None,
+        max_length=2000,
+        description="comma-separated worker tags (big-mem,avx512): only workers with every one of them render this job",
+    ),
     farm: Farm = Depends(get_farm),
     submission: Submission = Depends(get_submission),
     user: User = Depends(current_user),
 ) -> SubmitResult:
+    try:
+        tags = parse_tags(require_tags, "require_tags")
+    except ValueError as e:
+        raise ApiError(422, "the request is invalid", [str(e)]) from None
     body = await read_body(request, farm.settings.max_scene_bytes, "scene", " (max_scene_bytes)")
     from starlette.concurrency import run_in_threadpool
 
     try:
         # A user names only assets they uploaded (another user's reads as unknown: see deps).
         may_use = lambda sha: may_use_asset(farm, user, sha)  # noqa: E731
-        done = await run_in_threadpool(submission.submit, body, priority, client_token, client_identity(request), may_use, no_cache)
+        done = await run_in_threadpool(
+            submission.submit, body, priority, client_token, client_identity(request), may_use, no_cache, require_tags=tags
+        )
     except Refused as e:
         raise ApiError(e.status, e.detail, e.errors, e.headers) from None
     if done.location is None:
@@ -122,7 +135,9 @@ def list_jobs(
     user: User = Depends(current_user),
 ) -> JobList:
     """The user's own jobs (an admin's: everyone's), newest first."""
-    return farm.queue.list_jobs(state=status, limit=limit, cursor=cursor, owner=owner_filter(user))
+    page = farm.queue.list_jobs(state=status, limit=limit, cursor=cursor, owner=owner_filter(user))
+    farm.queue.explain_waits(page.jobs)
+    return page
 
 
 @router.get("/{job_id}", response_model=Job, responses=error_responses(401, 404, 422, 503))
@@ -180,3 +195,39 @@ def delete_job(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User
     farm.storage.delete_job(job_id)
     farm.assembler.forget(job_id)
     return Response(status_code=204)
+
+
+class JobPatch(BaseModel):
+    """What may change about a queued or running job (at least one field)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    priority: StrictInt | None = Field(
+        default=None, ge=MIN_PRIORITY, le=MAX_PRIORITY, description="the new priority: its queued tasks are reordered at once"
+    )
+    suspended: StrictBool | None = Field(
+        default=None, description="true: its tasks in hand finish, no new ones start; false: it goes on"
+    )
+
+    @model_validator(mode="after")
+    def _something(self) -> JobPatch:
+        if self.priority is None and self.suspended is None:
+            raise ValueError("give priority and/or suspended")
+        return self
+
+
+@router.patch("/{job_id}", response_model=Job, responses=error_responses(401, 404, 409, 422, 503))
+def patch_job(
+    patch: JobPatch = Body(...),
+    job_id: str = JobPath,
+    farm: Farm = Depends(get_farm),
+    user: User = Depends(current_user),
+) -> Job:
+    """Change a queued or running job's priority and/or suspend or resume it (one atomic step)."""
+    check_job_owner(farm, user, job_id)
+    status, _, _ = farm.queue.control_job(job_id, priority=patch.priority, suspended=patch.suspended)
+    if status == "missing":
+        raise ApiError(404, f"job {job_id} not found")
+    if status != "ok":
+        raise ApiError(409, f"job {job_id} is {status}; only queued or running jobs can change priority or be suspended")
+    return _job_or_404(farm, job_id, tiles=False)

@@ -1,0 +1,175 @@
+"""Managing work and workers on a real farm (real Redis, real API over HTTP, real worker processes):
+worker tags, priority after submit, suspend/resume, drain, disable/enable, removal of offline workers
+(by hand and automatic), delete from the CLI, and hung tiles (no-progress timeout, device recovery).
+The protocol-level cases are in test_queue_control.py."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import httpx
+from farm_fixtures import REPO, TESTS, farm_factory, tiny_scene  # noqa: F401
+
+from service.localfarm import python_env
+
+FAULTY_ENV = {"PYTHONPATH": f"{TESTS}{os.pathsep}{REPO}"}
+
+
+def clfarm(url: str, *args: str, columns: int = 80) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CLFARM_") and k != "PYTHONPATH"}
+    env = python_env({**env, "CLFARM_URL": url, "COLUMNS": str(columns)})
+    return subprocess.run([sys.executable, "-m", "service.cli", *args], env=env, capture_output=True, text=True, timeout=60, cwd=REPO)
+
+
+def until(what, timeout: float = 20.0, every: float = 0.05):
+    deadline = time.monotonic() + timeout
+    while True:
+        got = what()
+        if got:
+            return got
+        if time.monotonic() > deadline:
+            raise AssertionError(f"not so after {timeout} s")
+        time.sleep(every)
+
+
+def worker_named(farm, wid: str) -> dict | None:
+    return next((w for w in farm.client.workers() if w["id"] == wid), None)
+
+
+def test_a_tagged_job_never_goes_to_an_untagged_worker_and_says_it_cannot_be_served(farm_factory):
+    farm = farm_factory(workers=0, lease=2.0)
+    farm.add_worker(CLFARM_WORKER_ID="plain")
+    farm.wait_workers(1)
+    tagged = farm.client.submit(tiny_scene(spp=2, name="tagged"), require_tags="big-mem")["id"]
+    plain = farm.client.submit(tiny_scene(spp=2, seed=2, name="plain"))["id"]
+    assert farm.wait_job(plain, timeout=30)["state"] == "done", "the untagged worker renders the untagged job"
+    job = farm.client.job(tagged)
+    assert job["state"] == "queued" and job["counts"]["queued"] == 4 and job["require_tags"] == ["big-mem"]
+    assert job["waiting_for"] == "no live worker has the tags it requires: big-mem"
+    listed = [j for j in farm.client.jobs()["jobs"] if j["id"] == tagged][0]
+    assert listed["waiting_for"] == job["waiting_for"]
+    status = clfarm(farm.url, "status", tagged)
+    assert "requires worker tags: big-mem" in status.stdout and "no live worker has the tags" in status.stdout, status
+    r = httpx.post(f"{farm.url}/v1/jobs", params={"require_tags": "big mem"}, json=tiny_scene())
+    assert r.status_code == 422 and r.json()["errors"][0].startswith("require_tags: 'big mem' is not a tag")
+    farm.add_worker(args=("worker", "--tags", "avx512,big-mem"), CLFARM_WORKER_ID="big")
+    job = farm.wait_job(tagged, timeout=30)
+    assert job["state"] == "done" and {t["worker"] for t in job["tiles"]} == {"big"}
+    assert job["waiting_for"] is None
+    assert worker_named(farm, "big")["tags"] == ["avx512", "big-mem"]
+
+
+def test_priority_after_submit_reorders_and_a_suspended_job_finishes_its_tiles_in_hand_only(farm_factory):
+    farm = farm_factory(workers=0, lease=2.0)
+    # One worker whose tiles take at least 0.3 s: the order of their starts is the claim order.
+    farm.add_worker(module="faulty_worker", FAULTY_TILES="none", FAULTY_TILE_SLEEP="0.3", CLFARM_WORKER_ID="one", **FAULTY_ENV)
+    farm.wait_workers(1)
+    first = farm.client.submit(tiny_scene(spp=1, name="first"))["id"]
+    until(lambda: farm.client.job(first)["counts"]["rendering"])
+    second = farm.client.submit(tiny_scene(spp=1, seed=2, name="second"))["id"]
+    third = farm.client.submit(tiny_scene(spp=1, seed=3, name="third"))["id"]
+    r = clfarm(farm.url, "priority", third, "90")
+    assert r.returncode == 0 and f"{third} priority 90" in r.stdout, r
+    jobs = {j: farm.wait_job(j, timeout=40) for j in (first, second, third)}
+    starts = lambda j: [t["started_at"] for t in jobs[j]["tiles"]]  # noqa: E731
+    assert max(starts(third)) < min(starts(second)), "the raised job's tiles all start before the earlier job's"
+    assert max(starts(third)) < max(starts(first)), "and before the rest of the job that was rendering"
+    # PATCH checks its body and the job's state.
+    url = f"{farm.url}/v1/jobs/{third}"
+    assert httpx.patch(url, json={"priority": 101}).json()["errors"][0].startswith("priority:")
+    assert httpx.patch(url, json={"suspended": "yes"}).status_code == 422
+    assert httpx.patch(url, json={"colour": 1}).json()["errors"][0].startswith("colour:")
+    assert httpx.patch(url, json={"priority": 10}).status_code == 409
+    assert httpx.patch(f"{farm.url}/v1/jobs/000000000000", json={"priority": 10}).status_code == 404
+    # Suspend while a tile renders: it finishes, nothing else starts; resume goes on.
+    job = farm.client.submit(tiny_scene(spp=1, seed=4, name="susp"))["id"]
+    until(lambda: farm.client.job(job)["counts"]["rendering"])
+    assert clfarm(farm.url, "suspend", job).returncode == 0
+    held = until(lambda: (lambda j: j if j["counts"]["rendering"] == 0 else None)(farm.client.job(job)))
+    done_then = held["counts"]["done"]
+    assert 1 <= done_then < 4 and held["suspended"] and held["waiting_for"].startswith("suspended")
+    time.sleep(1.0)  # three tiles' worth of time
+    still = farm.client.job(job)
+    assert still["counts"]["done"] == done_then and still["counts"]["rendering"] == 0 and still["state"] == "running"
+    assert clfarm(farm.url, "resume", job).returncode == 0
+    assert farm.wait_job(job, timeout=30)["state"] == "done"
+
+
+def test_drain_disable_enable_and_removing_offline_workers(farm_factory):
+    farm = farm_factory(workers=0, lease=1.0, worker_forget_seconds=4.0)
+    slow = {"module": "faulty_worker", "FAULTY_TILES": "none", "FAULTY_TILE_SLEEP": "0.6", **FAULTY_ENV}
+    drained = farm.add_worker(CLFARM_WORKER_ID="w-drain", **slow)
+    farm.add_worker(CLFARM_WORKER_ID="w-other", **slow)
+    farm.wait_workers(2)
+    jid = farm.client.submit(tiny_scene(spp=1, tile=8))["id"]  # 16 tiles
+    until(lambda: worker_named(farm, "w-drain")["tile"] is not None)
+    tile = worker_named(farm, "w-drain")["tile"]
+    r = clfarm(farm.url, "workers", "drain", "w-drain")
+    assert r.returncode == 0 and "w-drain draining" in r.stdout, r
+    assert drained.wait(timeout=20) == 0, "a drained worker exits with code 0"
+    job = farm.client.job(jid)
+    assert job["tiles"][tile]["state"] == "done" and job["tiles"][tile]["worker"] == "w-drain", "it finished its tile"
+    assert worker_named(farm, "w-drain") is None, "and left the worker list"
+    # Disable: the tile in hand goes back at once (no attempt charged), nothing more is claimed.
+    farm.client.control_worker("w-other", "disable")
+    until(lambda: worker_named(farm, "w-other")["tile"] is None)
+    before = farm.client.job(jid)
+    assert before["state"] == "running" and before["counts"]["rendering"] == 0
+    assert before["waiting_for"] == "no live worker may claim it (none alive, or all draining or disabled)"
+    assert worker_named(farm, "w-other")["state"] == "disabled"
+    time.sleep(1.0)
+    assert farm.client.job(jid)["counts"]["done"] == before["counts"]["done"]
+    farm.client.control_worker("w-other", "enable")
+    job = farm.wait_job(jid, timeout=40)
+    assert job["state"] == "done" and all(t["attempts"] == 1 for t in job["tiles"]), [t["attempts"] for t in job["tiles"]]
+    # Offline workers: removed by hand (a live one is refused), and automatically after worker_forget_seconds.
+    gone = farm.add_worker(CLFARM_WORKER_ID="w-gone")
+    lost = farm.add_worker(CLFARM_WORKER_ID="w-lost")
+    farm.wait_workers(3)
+    assert httpx.delete(f"{farm.url}/v1/workers/w-gone").status_code == 409
+    for proc in (gone, lost):
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+    until(lambda: worker_named(farm, "w-gone")["state"] == "offline", timeout=10)
+    table = clfarm(farm.url, "workers")
+    lines = table.stdout.splitlines()
+    assert all(len(line) <= 80 for line in lines), table.stdout
+    rows = [line.split()[0] for line in lines[1:] if line.strip()]
+    assert rows[0] == "w-other" and set(rows[1:]) == {"w-gone", "w-lost"}, "live workers first"
+    assert "offline" in lines[-1]
+    r = clfarm(farm.url, "workers", "remove", "w-gone")
+    assert r.returncode == 0 and "w-gone removed" in r.stdout, r
+    assert worker_named(farm, "w-gone") is None and worker_named(farm, "w-lost") is not None
+    until(lambda: worker_named(farm, "w-lost") is None, timeout=10)  # forgotten 4 s after its last heartbeat
+    assert httpx.post(f"{farm.url}/v1/workers/w-lost/drain").status_code == 404
+
+
+def test_delete_a_job_from_the_cli(farm_factory):
+    farm = farm_factory(workers=0)
+    jid = farm.client.submit(tiny_scene())["id"]
+    r = clfarm(farm.url, "delete", jid)
+    assert r.returncode == 0 and f"{jid} deleted" in r.stdout, r
+    assert httpx.get(f"{farm.url}/v1/jobs/{jid}").status_code == 404
+    r = clfarm(farm.url, "delete", jid)
+    assert r.returncode == 2 and "not found" in r.stderr, r
+
+
+def test_a_hung_tile_fails_with_its_reason_and_the_worker_goes_on_with_a_fresh_device(farm_factory):
+    farm = farm_factory(workers=0, lease=2.0, tile_stall_seconds=1.0, max_attempts=1)
+    proc = farm.add_worker(module="faulty_worker", FAULTY_TILES="none", FAULTY_HANG_TILES="0", CLFARM_WORKER_ID="hangs", **FAULTY_ENV)
+    farm.wait_workers(1)
+    jid = farm.client.submit(tiny_scene(spp=2, tile=32))["id"]  # one tile: it hangs
+    job = farm.wait_job(jid, timeout=30)
+    assert job["state"] == "failed"
+    assert "TaskTimeout: tile 0 made no progress for" in job["tiles"][0]["error"] and "tile_stall_seconds=1" in job["error"]
+    nxt = farm.client.submit(tiny_scene(spp=2, tile=16, seed=5))["id"]  # tiles 1-3 render; tile 0 hangs again
+    assert farm.wait_job(nxt, timeout=40)["state"] == "failed"
+    tiles = farm.client.job(nxt)["tiles"]
+    assert [t["state"] for t in tiles] == ["failed", "done", "done", "done"]
+    assert proc.poll() is None, "the worker lives on"
+    assert until(lambda: worker_named(farm, "hangs")["hung_recoveries"] == 2, timeout=5)
+    assert "fresh device context after a hung render" in farm.log_tail("worker0", 60)
