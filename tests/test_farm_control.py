@@ -65,37 +65,41 @@ def test_a_tagged_job_never_goes_to_an_untagged_worker_and_says_it_cannot_be_ser
 
 def test_priority_after_submit_reorders_and_a_suspended_job_finishes_its_tiles_in_hand_only(farm_factory):
     farm = farm_factory(workers=0, lease=2.0)
-    # One worker whose tiles take at least 0.3 s: the order of their starts is the claim order.
-    farm.add_worker(module="faulty_worker", FAULTY_TILES="none", FAULTY_TILE_SLEEP="0.3", CLFARM_WORKER_ID="one", **FAULTY_ENV)
+    # One worker whose tiles take at least 0.2 s: the order of their starts is the claim order.
+    farm.add_worker(module="faulty_worker", FAULTY_TILES="none", FAULTY_TILE_SLEEP="0.2", CLFARM_WORKER_ID="one", **FAULTY_ENV)
     farm.wait_workers(1)
-    first = farm.client.submit(tiny_scene(spp=1, name="first"))["id"]
+    first = farm.client.submit(tiny_scene(spp=1, tile=8, name="first"))["id"]  # 16 tiles: over 3 s
     until(lambda: farm.client.job(first)["counts"]["rendering"])
     second = farm.client.submit(tiny_scene(spp=1, seed=2, name="second"))["id"]
     third = farm.client.submit(tiny_scene(spp=1, seed=3, name="third"))["id"]
-    r = clfarm(farm.url, "priority", third, "90")
-    assert r.returncode == 0 and f"{third} priority 90" in r.stdout, r
+    assert farm.client.patch_job(third, priority=90)["priority"] == 90
+    r = clfarm(farm.url, "priority", second, "70")
+    assert r.returncode == 0 and f"{second} priority 70" in r.stdout, r
     jobs = {j: farm.wait_job(j, timeout=40) for j in (first, second, third)}
     starts = lambda j: [t["started_at"] for t in jobs[j]["tiles"]]  # noqa: E731
-    assert max(starts(third)) < min(starts(second)), "the raised job's tiles all start before the earlier job's"
-    assert max(starts(third)) < max(starts(first)), "and before the rest of the job that was rendering"
+    assert max(starts(third)) < min(starts(second)), "the job raised to 90 renders before the one raised to 70"
+    assert max(starts(second)) < max(starts(first)), "and both before the rest of the job that was rendering (50)"
     # PATCH checks its body and the job's state.
     url = f"{farm.url}/v1/jobs/{third}"
-    assert httpx.patch(url, json={"priority": 101}).json()["errors"][0].startswith("priority:")
+    assert httpx.patch(url, json={"priority": 101}).json()["errors"][0].startswith("body.priority:")
     assert httpx.patch(url, json={"suspended": "yes"}).status_code == 422
-    assert httpx.patch(url, json={"colour": 1}).json()["errors"][0].startswith("colour:")
+    assert httpx.patch(url, json={"colour": 1}).json()["errors"][0].startswith("body.colour:")
     assert httpx.patch(url, json={"priority": 10}).status_code == 409
     assert httpx.patch(f"{farm.url}/v1/jobs/000000000000", json={"priority": 10}).status_code == 404
     # Suspend while a tile renders: it finishes, nothing else starts; resume goes on.
     job = farm.client.submit(tiny_scene(spp=1, seed=4, name="susp"))["id"]
     until(lambda: farm.client.job(job)["counts"]["rendering"])
-    assert clfarm(farm.url, "suspend", job).returncode == 0
+    assert farm.client.patch_job(job, suspended=True)["suspended"] is True
     held = until(lambda: (lambda j: j if j["counts"]["rendering"] == 0 else None)(farm.client.job(job)))
     done_then = held["counts"]["done"]
     assert 1 <= done_then < 4 and held["suspended"] and held["waiting_for"].startswith("suspended")
-    time.sleep(1.0)  # three tiles' worth of time
+    time.sleep(0.8)  # four tiles' worth of time
+    r = clfarm(farm.url, "suspend", job)  # again: a no-op
+    assert r.returncode == 0 and f"{job} running, suspended" in r.stdout, r
     still = farm.client.job(job)
     assert still["counts"]["done"] == done_then and still["counts"]["rendering"] == 0 and still["state"] == "running"
-    assert clfarm(farm.url, "resume", job).returncode == 0
+    r = clfarm(farm.url, "resume", job)
+    assert r.returncode == 0 and f"{job} running, resumed" in r.stdout, r
     assert farm.wait_job(job, timeout=30)["state"] == "done"
 
 
