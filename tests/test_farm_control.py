@@ -164,16 +164,17 @@ def test_delete_a_job_from_the_cli(farm_factory):
 
 def test_a_hung_tile_fails_with_its_reason_and_the_worker_goes_on_with_a_fresh_device(farm_factory):
     farm = farm_factory(workers=0, lease=2.0, tile_stall_seconds=1.0, max_attempts=1)
-    proc = farm.add_worker(module="faulty_worker", FAULTY_TILES="none", FAULTY_HANG_TILES="0", CLFARM_WORKER_ID="hangs", **FAULTY_ENV)
+    proc = farm.add_worker(module="faulty_worker", FAULTY_TILES="none", FAULTY_HANG_TILES="3", CLFARM_WORKER_ID="hangs", **FAULTY_ENV)
     farm.wait_workers(1)
-    jid = farm.client.submit(tiny_scene(spp=2, tile=32))["id"]  # one tile: it hangs
+    jid = farm.client.submit(tiny_scene(spp=2))["id"]  # four tiles; the last one hangs
     job = farm.wait_job(jid, timeout=30)
-    assert job["state"] == "failed"
-    assert "TaskTimeout: tile 0 made no progress for" in job["tiles"][0]["error"] and "tile_stall_seconds=1" in job["error"]
-    nxt = farm.client.submit(tiny_scene(spp=2, tile=16, seed=5))["id"]  # tiles 1-3 render; tile 0 hangs again
-    assert farm.wait_job(nxt, timeout=40)["state"] == "failed"
-    tiles = farm.client.job(nxt)["tiles"]
-    assert [t["state"] for t in tiles] == ["failed", "done", "done", "done"]
+    assert job["state"] == "failed" and [t["state"] for t in job["tiles"]] == ["done", "done", "done", "failed"]
+    assert "TaskTimeout: tile 3 made no progress for" in job["tiles"][3]["error"]
+    assert job["error"].startswith("tile 3 failed after 1 attempts: TaskTimeout: tile 3 made no progress")
+    assert "tile_stall_seconds=1" in job["error"]
+    # The same process renders the next job (real kernels) on its fresh context and queue.
+    nxt = farm.client.submit(tiny_scene(spp=2, tile=32, seed=5))["id"]  # one tile, index 0
+    assert farm.wait_job(nxt, timeout=40)["state"] == "done"
     assert proc.poll() is None, "the worker lives on"
-    assert until(lambda: worker_named(farm, "hangs")["hung_recoveries"] == 2, timeout=5)
+    assert until(lambda: worker_named(farm, "hangs")["hung_recoveries"] == 1, timeout=5)
     assert "fresh device context after a hung render" in farm.log_tail("worker0", 60)
