@@ -104,7 +104,7 @@ def test_priority_after_submit_reorders_and_a_suspended_job_finishes_its_tiles_i
 
 
 def test_drain_disable_enable_and_removing_offline_workers(farm_factory):
-    farm = farm_factory(workers=0, lease=1.0, worker_forget_seconds=4.0)
+    farm = farm_factory(workers=0, lease=1.0, worker_forget_seconds=8.0)
     slow = {"module": "faulty_worker", "FAULTY_TILES": "none", "FAULTY_TILE_SLEEP": "0.6", **FAULTY_ENV}
     drained = farm.add_worker(CLFARM_WORKER_ID="w-drain", **slow)
     farm.add_worker(CLFARM_WORKER_ID="w-other", **slow)
@@ -112,8 +112,7 @@ def test_drain_disable_enable_and_removing_offline_workers(farm_factory):
     jid = farm.client.submit(tiny_scene(spp=1, tile=8))["id"]  # 16 tiles
     until(lambda: worker_named(farm, "w-drain")["tile"] is not None)
     tile = worker_named(farm, "w-drain")["tile"]
-    r = clfarm(farm.url, "workers", "drain", "w-drain")
-    assert r.returncode == 0 and "w-drain draining" in r.stdout, r
+    assert farm.client.control_worker("w-drain", "drain")["state"] == "draining"
     assert drained.wait(timeout=20) == 0, "a drained worker exits with code 0"
     job = farm.client.job(jid)
     assert job["tiles"][tile]["state"] == "done" and job["tiles"][tile]["worker"] == "w-drain", "it finished its tile"
@@ -127,7 +126,8 @@ def test_drain_disable_enable_and_removing_offline_workers(farm_factory):
     assert worker_named(farm, "w-other")["state"] == "disabled"
     time.sleep(1.0)
     assert farm.client.job(jid)["counts"]["done"] == before["counts"]["done"]
-    farm.client.control_worker("w-other", "enable")
+    r = clfarm(farm.url, "workers", "enable", "w-other")
+    assert r.returncode == 0 and "w-other" in r.stdout, r
     job = farm.wait_job(jid, timeout=40)
     assert job["state"] == "done" and all(t["attempts"] == 1 for t in job["tiles"]), [t["attempts"] for t in job["tiles"]]
     # Offline workers: removed by hand (a live one is refused), and automatically after worker_forget_seconds.
@@ -139,16 +139,16 @@ def test_drain_disable_enable_and_removing_offline_workers(farm_factory):
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)
     until(lambda: worker_named(farm, "w-gone")["state"] == "offline", timeout=10)
+    assert farm.client.control_worker("w-gone", "remove") is None
+    assert worker_named(farm, "w-gone") is None and worker_named(farm, "w-lost")["state"] == "offline"
     table = clfarm(farm.url, "workers")
     lines = table.stdout.splitlines()
     assert all(len(line) <= 80 for line in lines), table.stdout
     rows = [line.split()[0] for line in lines[1:] if line.strip()]
-    assert rows[0] == "w-other" and set(rows[1:]) == {"w-gone", "w-lost"}, "live workers first"
-    assert "offline" in lines[-1]
+    assert rows == ["w-other", "w-lost"] and "offline" in lines[-1], ("live workers first", table.stdout)
     r = clfarm(farm.url, "workers", "remove", "w-gone")
-    assert r.returncode == 0 and "w-gone removed" in r.stdout, r
-    assert worker_named(farm, "w-gone") is None and worker_named(farm, "w-lost") is not None
-    until(lambda: worker_named(farm, "w-lost") is None, timeout=10)  # forgotten 4 s after its last heartbeat
+    assert r.returncode == 2 and "worker w-gone not found" in r.stderr, r
+    until(lambda: worker_named(farm, "w-lost") is None, timeout=20)  # forgotten 8 s after its last heartbeat
     assert httpx.post(f"{farm.url}/v1/workers/w-lost/drain").status_code == 404
 
 
