@@ -199,6 +199,24 @@ def test_cancel_a_job_from_the_jobs_table(page, farm, rest, shots):
     )
 
 
+def test_delete_a_job_from_its_page_after_a_confirm(page, farm, rest, shots):
+    jid = submit(rest, tiny_scene(name="to delete"))
+    assert rest.post(f"/v1/jobs/{jid}/cancel").status_code == 200
+    page.goto(f"{farm.url}/#/jobs/{jid}")
+    button = page.locator("button[data-action='delete']")
+    button.wait_for(state="visible", timeout=10_000)
+    asked: list[str] = []
+    page.once("dialog", lambda d: (asked.append(d.message), d.dismiss()))
+    button.click()
+    wait_js(page, "true")
+    assert asked and "Delete job to delete (cancelled)?" in asked[0]
+    assert rest.get(f"/v1/jobs/{jid}").status_code == 200, "dismissed: nothing is deleted"
+    page.once("dialog", lambda d: d.accept())
+    button.click()
+    wait_js(page, "location.hash === '#/'")
+    assert rest.get(f"/v1/jobs/{jid}").status_code == 404
+
+
 def test_workers_table(page, farm, shots):
     ensure_worker(farm)
     page.goto(f"{farm.url}/#/workers")

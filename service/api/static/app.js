@@ -498,6 +498,7 @@
     const stage = h('span', { class: 'sub', hidden: true });
     const cancel = h('button', { class: 'danger', 'data-action': 'cancel', hidden: true, onclick: () => act('cancel', cancel) }, 'Cancel');
     const retry = h('button', { 'data-action': 'retry', hidden: true, onclick: () => act('retry', retry) }, 'Retry');
+    const del = h('button', { class: 'danger', 'data-action': 'delete', hidden: true, onclick: () => remove() }, 'Delete');
     const exr = h('a', { class: 'btn-link disabled', id: 'exr-link', href: `/v1/jobs/${id}/image.exr`, download: `${id}.exr` }, 'Download EXR');
     const errorBox = h('pre', { class: 'job-error', hidden: true });
 
@@ -529,7 +530,7 @@
     root.append(
       h('div', { class: 'crumb' }, h('a', { href: '#/' }, 'Jobs'), ' / '),
       h('div', { class: 'page-head' }, title, state, stage, sub,
-        h('div', { class: 'actions' }, cancel, retry, exr)),
+        h('div', { class: 'actions' }, cancel, retry, del, exr)),
       errorBox,
       h('div', { class: 'job-grid' },
         h('section', { class: 'panel' },
@@ -622,6 +623,7 @@
       setText(liveLabel, job.state === 'done' ? 'final' : TERMINAL.has(job.state) ? job.state : es ? 'live' : 'updating');
       cancel.hidden = !ACTIVE.has(job.state);
       retry.hidden = !RETRYABLE.has(job.state);
+      del.hidden = job.state === 'assembling';
       exr.classList.toggle('disabled', job.state !== 'done');
       exr.setAttribute('aria-disabled', String(job.state !== 'done'));
       errorBox.hidden = !job.error;
@@ -782,6 +784,22 @@
       openEvents();
     }
 
+    // Delete, once confirmed: the job, its tiles and its image go; back to the jobs list.
+    async function remove() {
+      const what = job ? `${job.name || job.id} (${job.state})` : id;
+      if (!window.confirm(`Delete job ${what}? Its tiles and image are deleted too.`)) return;
+      del.disabled = true;
+      try {
+        await api(`/v1/jobs/${id}`, { method: 'DELETE' });
+        toast(`Deleted ${job ? job.name || job.id : id}`, 'info');
+        location.hash = '#/';
+      } catch (e) {
+        toast(e.message);
+      } finally {
+        del.disabled = false;
+      }
+    }
+
     async function act(verb, btn) {
       btn.disabled = true;
       try {
@@ -854,13 +872,17 @@
       tbody.replaceChildren(...workers.map((w) => {
         const state = !w.alive
           ? badge('offline')
+          : w.state === 'draining' || w.state === 'disabled'
+            ? badge(w.state)
           : w.job
             ? h('span', null, badge('rendering'), ' ', h('a', { href: `#/jobs/${w.job}`, class: 'mono' }, w.job), w.tile != null ? ` · tile ${w.tile}` : w.photon_task != null ? ` · photons ${w.photon_task}` : '')
             : badge('idle');
         const ago = now() - w.last_seen;
-        return h('tr', { 'data-worker': w.id, 'data-state': !w.alive ? 'offline' : w.job ? 'rendering' : 'idle' },
+        const shown = !w.alive ? 'offline' : w.state === 'draining' || w.state === 'disabled' ? w.state : w.job ? 'rendering' : 'idle';
+        return h('tr', { 'data-worker': w.id, 'data-state': shown },
           h('td', { class: 'primary-cell' }, h('span', { class: `alive-dot${w.alive ? '' : ' off'}` }),
-            h('span', { class: 'job-name' }, w.host || w.id), h('span', { class: 'job-id' }, w.id + (w.pid ? ` · pid ${w.pid}` : ''))),
+            h('span', { class: 'job-name' }, w.host || w.id),
+            h('span', { class: 'job-id' }, w.id + (w.pid ? ` · pid ${w.pid}` : '') + (w.tags && w.tags.length ? ` · tags ${w.tags.join(',')}` : ''))),
           h('td', { 'data-label': 'Device', title: w.device || '' }, deviceCell(w.device)),
           h('td', { 'data-label': 'State' }, state),
           h('td', { class: `num${ago > 10 ? ' stale' : ''}`, 'data-label': 'Last heartbeat', title: fmtClock(w.last_seen) }, fmtAgo(w.last_seen)),
