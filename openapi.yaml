@@ -219,6 +219,17 @@ paths:
           default: false
           title: No Cache
         description: render even when the render cache has this user's done job of the same scene (see SubmitResult.cached)
+      - name: require_tags
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+            maxLength: 2000
+          - type: 'null'
+          description: 'comma-separated worker tags (big-mem,avx512): only workers with every one of them render this job'
+          title: Require Tags
+        description: 'comma-separated worker tags (big-mem,avx512): only workers with every one of them render this job'
       responses:
         '201':
           description: Successful Response
@@ -431,6 +442,73 @@ paths:
       responses:
         '204':
           description: Successful Response
+        '401':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '409':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Conflict
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+        '503':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Service Unavailable
+    patch:
+      tags:
+      - jobs
+      summary: Patch Job
+      description: Change a queued or running job's priority and/or suspend or resume it (one atomic step).
+      operationId: patch_job_v1_jobs__job_id__patch
+      security:
+      - clientToken: []
+      parameters:
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-z]{6,32}$
+          description: job id
+          title: Job Id
+        description: job id
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/JobPatch'
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Job'
         '401':
           content:
             application/json:
@@ -1180,6 +1258,233 @@ paths:
       security:
       - clientToken: []
       - sessionCookie: []
+  /v1/workers/{worker_id}/drain:
+    post:
+      tags:
+      - workers
+      summary: Drain Worker
+      description: 'Finish the task in hand, then claim nothing more: the worker exits once its hands are empty.'
+      operationId: drain_worker_v1_workers__worker_id__drain_post
+      security:
+      - clientToken: []
+      parameters:
+      - name: worker_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9._:@-]{1,128}$
+          description: worker id
+          title: Worker Id
+        description: worker id
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/WorkerInfo'
+        '401':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+        '503':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Service Unavailable
+  /v1/workers/{worker_id}/disable:
+    post:
+      tags:
+      - workers
+      summary: Disable Worker
+      description: 'Claim nothing until enabled: the worker gives back the task in hand (no attempt charged) and idles.'
+      operationId: disable_worker_v1_workers__worker_id__disable_post
+      security:
+      - clientToken: []
+      parameters:
+      - name: worker_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9._:@-]{1,128}$
+          description: worker id
+          title: Worker Id
+        description: worker id
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/WorkerInfo'
+        '401':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+        '503':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Service Unavailable
+  /v1/workers/{worker_id}/enable:
+    post:
+      tags:
+      - workers
+      summary: Enable Worker
+      description: 'Undo drain or disable: the worker claims again (a drained worker that exited is gone: start it again).'
+      operationId: enable_worker_v1_workers__worker_id__enable_post
+      security:
+      - clientToken: []
+      parameters:
+      - name: worker_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9._:@-]{1,128}$
+          description: worker id
+          title: Worker Id
+        description: worker id
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/WorkerInfo'
+        '401':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+        '503':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Service Unavailable
+  /v1/workers/{worker_id}:
+    delete:
+      tags:
+      - workers
+      summary: Remove Worker
+      description: Forget an offline worker (offline ones are also forgotten after worker_forget_seconds); 409 while it is
+        alive.
+      operationId: remove_worker_v1_workers__worker_id__delete
+      security:
+      - clientToken: []
+      parameters:
+      - name: worker_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[A-Za-z0-9._:@-]{1,128}$
+          description: worker id
+          title: Worker Id
+        description: worker id
+      responses:
+        '204':
+          description: Successful Response
+        '401':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '409':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Conflict
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+        '503':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Service Unavailable
   /healthz:
     get:
       tags:
@@ -1580,6 +1885,24 @@ components:
           - type: 'null'
           title: Render Seconds
           description: wall time from the first claim to the final image
+        require_tags:
+          items:
+            type: string
+          type: array
+          title: Require Tags
+          description: tags a worker must have (every one) to render its tasks
+        suspended:
+          type: boolean
+          title: Suspended
+          description: 'suspended: its tasks in hand finish, no new ones start until resumed'
+          default: false
+        waiting_for:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Waiting For
+          description: 'why its queued tasks are not being claimed, when nothing will claim them now: suspended, or no live
+            worker may (none alive, all draining or disabled, or none with its required tags)'
         tiles:
           anyOf:
           - items:
@@ -1628,6 +1951,26 @@ components:
       required:
       - jobs
       title: JobList
+    JobPatch:
+      properties:
+        priority:
+          anyOf:
+          - type: integer
+            maximum: 100.0
+            minimum: 0.0
+          - type: 'null'
+          title: Priority
+          description: 'the new priority: its queued tasks are reordered at once'
+        suspended:
+          anyOf:
+          - type: boolean
+          - type: 'null'
+          title: Suspended
+          description: 'true: its tasks in hand finish, no new ones start; false: it goes on'
+      additionalProperties: false
+      type: object
+      title: JobPatch
+      description: What may change about a queued or running job (at least one field).
     JobStage:
       type: string
       enum:
@@ -2005,12 +2348,36 @@ components:
           title: Scenes Built
           description: scenes parsed and uploaded (one per job while it stays cached)
           default: 0
+        tags:
+          items:
+            type: string
+          type: array
+          title: Tags
+          description: 'its tags (clfarm worker --tags): it renders jobs that require only these'
+        state:
+          $ref: '#/components/schemas/WorkerState'
+          description: busy or idle; draining (finishes its task, then exits), disabled (claims nothing until enabled); offline
+          default: idle
+        hung_recoveries:
+          type: integer
+          title: Hung Recoveries
+          description: hung renders it abandoned, each time on a fresh device context
+          default: 0
       type: object
       required:
       - id
       - alive
       - last_seen
       title: WorkerInfo
+    WorkerState:
+      type: string
+      enum:
+      - busy
+      - idle
+      - draining
+      - disabled
+      - offline
+      title: WorkerState
     Animation:
       additionalProperties: false
       properties:

@@ -44,7 +44,7 @@ def test_a_hung_tile_times_out_its_worker_exits_and_the_supervisor_restarts_it(f
     job = farm.wait_job(jid, timeout=60)
     assert job["state"] == "failed", job
     assert job["error"].startswith("tile 0 failed after 2 attempts: TaskTimeout: tile 0 exceeded tile_timeout_seconds=1.5")
-    assert [t["state"] for t in job["tiles"]] == ["failed", "done", "done", "done"]
+    assert [t["state"] for t in job["tiles"]] == ["failed", "done", "done", "done"], [t["error"] for t in job["tiles"]]
     deadline = time.monotonic() + 20
     while farm.restarts < 2 and time.monotonic() < deadline:
         time.sleep(0.05)

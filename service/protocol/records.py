@@ -80,6 +80,7 @@ def job_from(h: dict, log: list[str], blocklist: list[str], tiles_hash: dict | N
         render_seconds=float(rs) if rs else None,
         require_tags=[t for t in (h.get("require_tags") or "").split(",") if t],
         suspended=h.get("suspended") == "1",
+        waiting_for=None,  # set by JobControl.explain_waits, from the live workers
         warnings=json.loads(h.get("warnings") or "[]"),
         tiles=tiles,
         photon_tasks=photon_tasks,

@@ -205,9 +205,7 @@ class JobPatch(BaseModel):
     priority: StrictInt | None = Field(
         default=None, ge=MIN_PRIORITY, le=MAX_PRIORITY, description="the new priority: its queued tasks are reordered at once"
     )
-    suspended: StrictBool | None = Field(
-        default=None, description="true: its tasks in hand finish, no new ones start; false: it goes on"
-    )
+    suspended: StrictBool | None = Field(default=None, description="true: its tasks in hand finish, no new ones start; false: it goes on")
 
     @model_validator(mode="after")
     def _something(self) -> JobPatch:

@@ -31,6 +31,7 @@ def list_workers(farm: Farm = Depends(get_farm), user: User = Depends(current_us
 # -- operating workers (see service.protocol.worker_control) ---------------------------------
 WorkerPath = Path(..., pattern="^[A-Za-z0-9._:@-]{1,128}$", description="worker id")
 
+
 def _admin_only(user: User) -> None:
     # A worker serves every user's jobs: only an admin (or anyone on a farm without tokens) operates it.
     if not user.sees_everything:
