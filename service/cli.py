@@ -451,17 +451,17 @@ def workers(ctx: typer.Context, as_json: bool = typer.Option(False, "--json")):
 
 
 def workers_table(rows: list[dict], now: float | None = None) -> Table:
-    """The workers as a table that fits 80 columns: long ids and devices are cut short with an ellipsis."""
+    """The workers as a table that fits 80 columns (long ids and tags are cut with an ellipsis; the device is in --json)."""
     import time
 
     now = time.time() if now is None else now
-    table = Table("id", "state", "tags", "task", "done", "fail", "seen", "device", pad_edge=False, box=None)
-    for col, width in zip(table.columns, (18, 8, 10, 12, 4, 4, 5, None), strict=True):
-        col.no_wrap, col.overflow = True, "ellipsis"
-        col.max_width = width
-    table.columns[-1].max_width = 14
+    table = Table(pad_edge=False, box=None)
+    for name, width, fixed in (("id", 16, False), ("state", 8, True), ("tags", 12, False), ("task", 18, False)):
+        table.add_column(name, no_wrap=True, overflow="ellipsis", max_width=width, min_width=width if fixed else None)
+    for name, width in (("done", 6), ("fail", 4), ("seen", 4)):
+        table.add_column(name, justify="right", no_wrap=True, overflow="ellipsis", width=width)
     for w in rows:
-        task = _worker_task(w)
+        task = _worker_task(w).replace("tile ", "t").replace("photons ", "p")
         table.add_row(
             w["id"],
             w.get("state") or ("idle" if w["alive"] else "offline"),
@@ -470,7 +470,6 @@ def workers_table(rows: list[dict], now: float | None = None) -> Table:
             str(w["tiles_done"]),
             str(w["tiles_failed"]),
             _age(now - w["last_seen"]),
-            w["device"],
         )
     return table
 
