@@ -225,6 +225,10 @@ def _watch(client, job_id: str, quiet: bool = False) -> dict:
             elif kind == "error" and not quiet:
                 where = f"{_task_name(data)} on {data.get('worker')}: " if "tile" in data or "task" in data else ""
                 bar.console.print(f"[yellow]{where}{data.get('message')}[/]", highlight=False)
+            elif kind == "suspended" and not quiet:
+                bar.console.print(f"[yellow]{job_id} {'suspended' if data.get('suspended') else 'resumed'}[/]", highlight=False)
+            elif kind == "priority" and not quiet:
+                bar.console.print(f"{job_id} priority {data.get('previous')} -> {data.get('priority')}", highlight=False)
             elif kind == "takeover" and not quiet:
                 bar.console.print(
                     f"[yellow]{_task_name(data)}: {data.get('previous')} went silent; " f"taken over by {data['worker']}[/]",
