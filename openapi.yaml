@@ -482,7 +482,12 @@ paths:
       tags:
       - jobs
       summary: Patch Job
-      description: Change a queued or running job's priority and/or suspend or resume it (one atomic step).
+      description: 'Change a queued or running job''s priority and/or suspend or resume it (one atomic step).
+
+
+        The job is looked up before the body is read, so another user''s job is the same
+
+        404 as one that does not exist, whatever the body says.'
       operationId: patch_job_v1_jobs__job_id__patch
       security:
       - clientToken: []
@@ -496,12 +501,6 @@ paths:
           description: job id
           title: Job Id
         description: job id
-      requestBody:
-        required: true
-        content:
-          application/json:
-            schema:
-              $ref: '#/components/schemas/JobPatch'
       responses:
         '200':
           description: Successful Response
@@ -533,6 +532,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
           description: Conflict
+        '413':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Request Entity Too Large
         '422':
           content:
             application/json:
@@ -545,6 +550,31 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
           description: Service Unavailable
+      requestBody:
+        required: true
+        description: 'what to change: priority and/or suspended (at least one)'
+        content:
+          application/json:
+            schema:
+              additionalProperties: false
+              description: What may change about a queued or running job (at least one field).
+              properties:
+                priority:
+                  anyOf:
+                  - maximum: 100
+                    minimum: 0
+                    type: integer
+                  - type: 'null'
+                  description: 'the new priority: its queued tasks are reordered at once'
+                  title: Priority
+                suspended:
+                  anyOf:
+                  - type: boolean
+                  - type: 'null'
+                  description: 'true: its tasks in hand finish, no new ones start; false: it goes on'
+                  title: Suspended
+              title: JobPatch
+              type: object
   /v1/jobs/{job_id}/cancel:
     post:
       tags:
@@ -1951,26 +1981,6 @@ components:
       required:
       - jobs
       title: JobList
-    JobPatch:
-      properties:
-        priority:
-          anyOf:
-          - type: integer
-            maximum: 100.0
-            minimum: 0.0
-          - type: 'null'
-          title: Priority
-          description: 'the new priority: its queued tasks are reordered at once'
-        suspended:
-          anyOf:
-          - type: boolean
-          - type: 'null'
-          title: Suspended
-          description: 'true: its tasks in hand finish, no new ones start; false: it goes on'
-      additionalProperties: false
-      type: object
-      title: JobPatch
-      description: What may change about a queued or running job (at least one field).
     JobStage:
       type: string
       enum:

@@ -120,6 +120,8 @@ READER_ON_OBJECT = ("ok", "hidden", "ok", "ok", 401)
 WORKER_ONLY = (403, 403, 403, "ok", 401)
 CLIENTS = ("ok", "ok", "ok", 403, 401)
 ANY_TOKEN = ("ok", "ok", "ok", "ok", 401)
+# Operating workers: an admin only (the worker named does not exist: the admin hears 404, not 401/403).
+ADMIN_ONLY = (403, 403, "allowed", 403, 401)
 PUBLIC = ("public",) * 5
 ELSEWHERE = ("any",) * 5
 
@@ -133,6 +135,7 @@ MATRIX: dict[tuple[str, str], tuple] = {
     ("POST", "/v1/jobs/{job_id}/cancel"): CLIENT_ON_JOB,
     ("POST", "/v1/jobs/{job_id}/retry"): CLIENT_ON_JOB,
     ("DELETE", "/v1/jobs/{job_id}"): CLIENT_ON_JOB,
+    ("PATCH", "/v1/jobs/{job_id}"): CLIENT_ON_JOB,
     ("GET", "/v1/jobs/{job_id}/scene"): READER_ON_OBJECT,
     ("GET", "/v1/jobs/{job_id}/image.exr"): CLIENT_ON_JOB,
     ("GET", "/v1/jobs/{job_id}/preview.png"): CLIENT_ON_JOB,
@@ -142,6 +145,10 @@ MATRIX: dict[tuple[str, str], tuple] = {
     ("GET", "/v1/jobs/{job_id}/photons/{pass_index}.npy"): READER_ON_OBJECT,
     ("GET", "/v1/jobs/{job_id}/events"): CLIENT_ON_JOB,
     ("GET", "/v1/workers"): CLIENTS,
+    ("POST", "/v1/workers/{worker_id}/drain"): ADMIN_ONLY,
+    ("POST", "/v1/workers/{worker_id}/disable"): ADMIN_ONLY,
+    ("POST", "/v1/workers/{worker_id}/enable"): ADMIN_ONLY,
+    ("DELETE", "/v1/workers/{worker_id}"): ADMIN_ONLY,
     ("GET", "/healthz"): PUBLIC,
     ("GET", "/readyz"): ANY_TOKEN,
     ("GET", "/metrics"): CLIENTS,
@@ -155,7 +162,12 @@ MATRIX: dict[tuple[str, str], tuple] = {
     ("GET", "/docs"): CLIENTS,
     ("GET", "/redoc"): CLIENTS,
 }
-MUTATING = {("POST", "/v1/jobs/{job_id}/cancel"), ("POST", "/v1/jobs/{job_id}/retry"), ("DELETE", "/v1/jobs/{job_id}")}
+MUTATING = {
+    ("POST", "/v1/jobs/{job_id}/cancel"),
+    ("POST", "/v1/jobs/{job_id}/retry"),
+    ("DELETE", "/v1/jobs/{job_id}"),
+    ("PATCH", "/v1/jobs/{job_id}"),
+}
 
 
 def app_routes() -> set[tuple[str, str]]:
@@ -187,7 +199,7 @@ def test_every_route_of_the_app_is_in_the_matrix():
 
 
 def concrete(path: str, job: str, sha: str) -> str:
-    values = {"job_id": job, "sha256": sha, "tile": "0", "pass_index": "0", "chunk": "0"}
+    values = {"job_id": job, "sha256": sha, "tile": "0", "pass_index": "0", "chunk": "0", "worker_id": "no-such-worker"}
     for name, value in values.items():
         path = path.replace("{" + name + "}", value)
     return "/static/app.js" if path == "/static" else path
@@ -195,7 +207,7 @@ def concrete(path: str, job: str, sha: str) -> str:
 
 def call(farm, method: str, path: str, token: str | None) -> httpx.Response:
     params = {"fence": 1, "worker": "w"} if method == "PUT" else None
-    body = b"x" if method in ("POST", "PUT") else None
+    body = b"x" if method in ("POST", "PUT", "PATCH") else None
     with http(farm, token) as c:
         if path.endswith("/events"):
             with c.stream(method, path) as r:  # the status (and a refusal's body), not the stream
@@ -224,6 +236,8 @@ def test_route_matrix(farm, users, world, route, role):
         return
     if expected == "public":
         assert r.status_code == 200, what
+    elif expected == "allowed":
+        assert r.status_code not in (401, 403), what
     elif expected in (401, 403):
         assert r.status_code == expected, what
     elif expected == "hidden":

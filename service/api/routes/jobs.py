@@ -11,7 +11,7 @@ invalid reaches a worker.
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Body, Depends, Path, Query, Request, Response
+from fastapi import APIRouter, Depends, Path, Query, Request, Response
 from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictInt, model_validator
 
 from ...jobs import DEFAULT_PRIORITY, MAX_PRIORITY, MIN_PRIORITY, Job, JobList, JobState, SubmitResult
@@ -214,18 +214,50 @@ class JobPatch(BaseModel):
         return self
 
 
-@router.patch("/{job_id}", response_model=Job, responses=error_responses(401, 404, 409, 422, 503))
-def patch_job(
-    patch: JobPatch = Body(...),
-    job_id: str = JobPath,
-    farm: Farm = Depends(get_farm),
-    user: User = Depends(current_user),
-) -> Job:
-    """Change a queued or running job's priority and/or suspend or resume it (one atomic step)."""
-    check_job_owner(farm, user, job_id)
-    status, _, _ = farm.queue.control_job(job_id, priority=patch.priority, suspended=patch.suspended)
+_PATCH_BODY = {
+    "requestBody": {
+        "required": True,
+        "description": "what to change: priority and/or suspended (at least one)",
+        "content": {"application/json": {"schema": JobPatch.model_json_schema()}},
+    }
+}
+
+
+@router.patch("/{job_id}", response_model=Job, openapi_extra=_PATCH_BODY, responses=error_responses(401, 404, 409, 413, 422, 503))
+async def patch_job(request: Request, job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)) -> Job:
+    """Change a queued or running job's priority and/or suspend or resume it (one atomic step).
+
+    The job is looked up before the body is read, so another user's job is the same
+    404 as one that does not exist, whatever the body says.
+    """
+    from starlette.concurrency import run_in_threadpool
+
+    await run_in_threadpool(check_job_owner, farm, user, job_id)
+    if await run_in_threadpool(farm.queue.job_owner, job_id) is None:
+        raise ApiError(404, f"job {job_id} not found")
+    patch = _job_patch(await read_body(request, 4096, "body", ""))
+    status, _, _ = await run_in_threadpool(lambda: farm.queue.control_job(job_id, priority=patch.priority, suspended=patch.suspended))
     if status == "missing":
         raise ApiError(404, f"job {job_id} not found")
     if status != "ok":
         raise ApiError(409, f"job {job_id} is {status}; only queued or running jobs can change priority or be suspended")
-    return _job_or_404(farm, job_id, tiles=False)
+    return await run_in_threadpool(_job_or_404, farm, job_id, False)
+
+
+def _job_patch(body: bytes) -> JobPatch:
+    """The PATCH body as a `JobPatch`, or 422 naming each wrong field (``body.priority: ...``)."""
+    import json
+
+    from pydantic import ValidationError
+
+    try:
+        data = json.loads(body or b"null")
+    except (ValueError, UnicodeDecodeError):
+        raise ApiError(422, "the request is invalid", ["body: must be a JSON object"]) from None
+    if not isinstance(data, dict):
+        raise ApiError(422, "the request is invalid", ["body: must be a JSON object"])
+    try:
+        return JobPatch.model_validate(data)
+    except ValidationError as e:
+        errors = [f"{'.'.join(['body', *map(str, err['loc'])])}: {err['msg']}" for err in e.errors()]
+        raise ApiError(422, "the request is invalid", errors) from None
