@@ -40,7 +40,7 @@ def worker_named(farm, wid: str) -> dict | None:
     return next((w for w in farm.client.workers() if w["id"] == wid), None)
 
 
-def test_a_tagged_job_never_goes_to_an_untagged_worker_and_says_it_cannot_be_served(farm_factory):
+def test_a_tagged_job_never_goes_to_an_untagged_worker_says_it_cannot_be_served_and_is_deleted_from_the_cli(farm_factory):
     farm = farm_factory(workers=0, lease=2.0)
     farm.add_worker(CLFARM_WORKER_ID="plain")
     farm.wait_workers(1)
@@ -61,6 +61,12 @@ def test_a_tagged_job_never_goes_to_an_untagged_worker_and_says_it_cannot_be_ser
     assert job["state"] == "done" and {t["worker"] for t in job["tiles"]} == {"big"}
     assert job["waiting_for"] is None
     assert worker_named(farm, "big")["tags"] == ["avx512", "big-mem"]
+    # Delete from the CLI.
+    r = clfarm(farm.url, "delete", tagged)
+    assert r.returncode == 0 and f"{tagged} deleted" in r.stdout, r
+    assert httpx.get(f"{farm.url}/v1/jobs/{tagged}").status_code == 404
+    r = clfarm(farm.url, "delete", tagged)
+    assert r.returncode == 2 and "not found" in r.stderr, r
 
 
 def test_priority_after_submit_reorders_and_a_suspended_job_finishes_its_tiles_in_hand_only(farm_factory):
@@ -150,16 +156,6 @@ def test_drain_disable_enable_and_removing_offline_workers(farm_factory):
     assert r.returncode == 2 and "worker w-gone not found" in r.stderr, r
     until(lambda: worker_named(farm, "w-lost") is None, timeout=20)  # forgotten 8 s after its last heartbeat
     assert httpx.post(f"{farm.url}/v1/workers/w-lost/drain").status_code == 404
-
-
-def test_delete_a_job_from_the_cli(farm_factory):
-    farm = farm_factory(workers=0)
-    jid = farm.client.submit(tiny_scene())["id"]
-    r = clfarm(farm.url, "delete", jid)
-    assert r.returncode == 0 and f"{jid} deleted" in r.stdout, r
-    assert httpx.get(f"{farm.url}/v1/jobs/{jid}").status_code == 404
-    r = clfarm(farm.url, "delete", jid)
-    assert r.returncode == 2 and "not found" in r.stderr, r
 
 
 def test_a_hung_tile_fails_with_its_reason_and_the_worker_goes_on_with_a_fresh_device(farm_factory):

@@ -489,7 +489,9 @@ class Worker:
         from .device import open_device
 
         self.hung_recoveries += 1
+        builds = self.cache.builds
         self.cache = SceneCache(self.settings.scene_cache_size)
+        self.cache.builds = builds  # scenes_built counts this process's builds
         try:
             self.device = open_device(self.settings)
         except Exception:
