@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from ..jobs import Job, JobStage, JobState, PhotonTaskInfo, TileCounts, TileInfo, TileState, WorkerInfo
+from ..jobs import Job, JobStage, JobState, PhotonTaskInfo, TileCounts, TileInfo, TileState, WorkerInfo, WorkerState
 from ..users import owner_name
 
 
@@ -92,6 +92,9 @@ def job_from(h: dict, log: list[str], blocklist: list[str], tiles_hash: dict | N
         log=log,
         blocklist=blocklist,
         render_seconds=float(rs) if rs else None,
+        require_tags=[t for t in (h.get("require_tags") or "").split(",") if t],
+        suspended=h.get("suspended") == "1",
+        waiting_for=None,  # set by JobControl.explain_waits, from the live workers
         warnings=json.loads(h.get("warnings") or "[]"),
         tiles=tiles,
         photon_tasks=photon_tasks,
@@ -105,16 +108,20 @@ def _preparing(h: dict, counts: TileCounts, photon_counts: TileCounts | None) ->
     return h.get("state") == "running" and bool(h.get("preparing_at")) and not h.get("sampling_at") and not started
 
 
-def worker_from(wid: str, score: float, h: dict, now: float, lease_ms: int) -> WorkerInfo:
-    """A worker from its heartbeat hash; ``score`` is its last heartbeat (ms), ``now`` the Redis clock (s)."""
+def worker_from(wid: str, score: float, h: dict, now: float, lease_ms: int, mark: str | None = None) -> WorkerInfo:
+    """A worker from its heartbeat hash; ``score`` is its last heartbeat (ms), ``now`` the Redis clock (s),
+    ``mark`` its control mark (draining, disabled: see `worker_control`)."""
     last = score / 1000.0
+    alive = now - last < lease_ms / 1000.0
+    state = WorkerState.offline if not alive else WorkerState(mark) if mark in ("draining", "disabled") else None
+    busy = bool(h.get("job"))
     return WorkerInfo(
         id=wid,
         host=h.get("host", ""),
         pid=int(h["pid"]) if h.get("pid") else None,
         device=h.get("device", ""),
         compute_units=int(h["compute_units"]) if h.get("compute_units") else None,
-        alive=now - last < lease_ms / 1000.0,
+        alive=alive,
         last_seen=last,
         started_at=ms_to_s(h.get("started_at")),
         job=h.get("job") or None,
@@ -125,4 +132,7 @@ def worker_from(wid: str, score: float, h: dict, now: float, lease_ms: int) -> W
         scenes_built=int(h.get("scenes_built", 0)),
         bvh_built=int(h.get("bvh_built", 0)),
         bvh_fetched=int(h.get("bvh_fetched", 0)),
+        tags=[t for t in (h.get("tags") or "").split(",") if t],
+        state=state or (WorkerState.busy if busy else WorkerState.idle),
+        hung_recoveries=int(h.get("hung_recoveries", 0)),
     )
