@@ -41,6 +41,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from .cli_denoise import denoise as denoise_command
+from .logging_setup import configure_logging
 from .settings import Settings, without_password
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="clfarm: a distributed OpenCL render farm.")
@@ -503,6 +504,7 @@ def up(
 
     os.umask(0o077)  # the data directory, logs and Redis files are the farm's only
     settings = _settings(ctx)
+    configure_logging(settings)  # the launcher's own records (its supervisor); the children configure theirs
     farm = LocalFarm(settings, workers=settings.workers if n_workers is None else n_workers, port=port or settings.port)
     code = 0
     try:
@@ -636,6 +638,7 @@ def _render(
 
     with tempfile.TemporaryDirectory(prefix="clfarm-") as tmp:
         # A private Redis always: a temporary farm must not hand its tiles to another farm's workers.
+        configure_logging(settings)
         farm = LocalFarm(settings, workers=n_workers, data_dir=tmp, redis_url="")
         console.print("starting a temporary local farm (set CLFARM_URL to use a running one)")
         try:

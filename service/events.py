@@ -11,7 +11,15 @@ when a job's next stage of tasks is released, e.g. from ``photons`` to
 module turns them into SSE messages: the id is the stream entry id, so a
 client that reconnects with ``Last-Event-ID`` resumes exactly where it left
 off; a ``progress`` message follows every finished tile; a fresh connection
-starts with a ``snapshot`` of the job. The stream ends after the job reaches
+starts with a ``snapshot`` of the job.
+
+Every message of a stream has its own id. A message made from an entry
+(``progress``, after a finished ``tile``) has the entry's id plus ``.1``
+(`derived_id`): resuming after ``<entry>`` sends that entry's ``progress``
+first, resuming after ``<entry>.1`` goes on with the next entry. The
+``snapshot`` stands for everything up to the entry that was last when it was
+taken, so its id is that entry's, with ``.1`` (``0-0.1`` for a job without
+events yet). The stream ends after the job reaches
 a terminal state (or is deleted).
 """
 
@@ -50,9 +58,39 @@ class AsyncEvents:
         )
         return [(eid, f.get("type", ""), json.loads(f.get("data") or "{}")) for _, entries in res for eid, f in entries]
 
+    async def read_one(self, job_id: str, entry_id: str) -> list[tuple[str, str, dict]]:
+        """The entry ``entry_id`` of the job's stream ([] if there is none)."""
+        res = cast(
+            "list[tuple[str, dict[str, str]]]", await self.r.xrange(key(self.prefix, "job", job_id, "events"), entry_id, entry_id)
+        )
+        return [(eid, f.get("type", ""), json.loads(f.get("data") or "{}")) for eid, f in res]
+
     async def last_id(self, job_id: str) -> str:
         last = cast("list[tuple[str, dict[str, str]]]", await self.r.xrevrange(key(self.prefix, "job", job_id, "events"), count=1))
         return last[0][0] if last else "0-0"
+
+
+DERIVED = ".1"
+
+
+def derived_id(entry_id: str) -> str:
+    """The id of the message made from entry ``entry_id`` (its ``progress``), after the entry's own."""
+    return entry_id + DERIVED
+
+
+def split_id(event_id: str) -> tuple[str, bool]:
+    """(stream entry id, whether the messages derived from it were sent too) of an SSE id."""
+    if event_id.endswith(DERIVED):
+        return event_id[: -len(DERIVED)], True
+    return event_id, False
+
+
+def _derived(kind: str, data: dict) -> dict | None:
+    """The message that follows an entry: ``progress`` after a finished tile (with counts), else None."""
+    if kind == "tile" and data.get("state") == "done" and data.get("total"):
+        done, total = int(data["done"]), int(data["total"])
+        return {"done": done, "total": total, "fraction": done / total}
+    return None
 
 
 def sse(event: str, data: dict, event_id: str | None = None) -> dict:
@@ -69,7 +107,13 @@ async def job_events(
     snapshot: Callable[[], Awaitable[dict | None]],
 ) -> AsyncIterator[dict]:
     if last_event_id:
-        after = last_event_id
+        after, derived_sent = split_id(last_event_id)
+        if not derived_sent:
+            # The entry itself was received, the message made from it perhaps not: send it first.
+            for eid, kind, data in await events.read_one(job_id, after):
+                progress = _derived(kind, data)
+                if progress is not None:
+                    yield sse("progress", progress, derived_id(eid))
     else:
         # Read the position first: an event between this and the snapshot is sent
         # twice at worst (harmless), never lost.
@@ -78,7 +122,7 @@ async def job_events(
         if snap is None:
             yield sse("error", {"message": f"job {job_id} not found"})
             return
-        yield sse("snapshot", snap, after)
+        yield sse("snapshot", snap, derived_id(after))
         if snap.get("state") in TERMINAL:
             return
     while True:
@@ -87,9 +131,9 @@ async def job_events(
         for eid, kind, data in batch:
             after = eid
             yield sse(kind, data, eid)
-            if kind == "tile" and data.get("state") == "done" and data.get("total"):
-                done, total = int(data["done"]), int(data["total"])
-                yield sse("progress", {"done": done, "total": total, "fraction": done / total}, eid)
+            progress = _derived(kind, data)
+            if progress is not None:
+                yield sse("progress", progress, derived_id(eid))
             if kind == "state" and data.get("state") in TERMINAL:
                 ended = True
         if ended:

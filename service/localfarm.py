@@ -130,6 +130,8 @@ class LocalFarm:
             "CLFARM_URL": self.url,
             "CLFARM_DATA": str(self.data),
             "CLFARM_LEASE_SECONDS": repr(self.settings.lease_seconds),
+            "CLFARM_LOG_LEVEL": self.settings.log_level,  # every process of the farm logs alike
+            "CLFARM_LOG_FORMAT": self.settings.log_format,
             **({"CLFARM_TOKEN": self.settings.token} if self.settings.token else {}),
             **({"CLFARM_WORKER_TOKEN": self.settings.worker_token} if self.settings.worker_token else {}),
             **self.extra_env,

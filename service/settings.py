@@ -52,6 +52,17 @@ class Settings(BaseSettings):
     )
     data: Path = Field(default_factory=_default_data_dir, description="storage directory of the API / local farm")
 
+    # -- logs (every process: API, worker, the local farm's launcher; see service.logging_setup) ----------
+    log_level: str = Field(
+        default="INFO",
+        pattern="^(?i:debug|info|warning|error|critical)$",
+        description="least severe log records written: DEBUG, INFO, WARNING, ERROR or CRITICAL",
+    )
+    log_format: str = Field(
+        default="text", pattern="^(text|json)$", description="text: one readable line per record; json: one JSON object per line"
+    )
+    access_log: bool = Field(default=True, description="the API logs every request (method, path, status, duration, user)")
+
     # -- API --------------------------------------------------------------------------
     host: str = "127.0.0.1"
     port: int = 8000

@@ -48,7 +48,7 @@ def first_events(http, job_id: str, last_event_id: str | None, n: int):
 def test_an_id_that_is_not_a_stream_id_is_422_naming_the_header(http, job_id, bad):
     r = http.get(f"/v1/jobs/{job_id}/events", headers={"Last-Event-ID": bad})
     assert r.status_code == 422, r.text
-    assert r.headers["content-type"].startswith("application/json")
+    assert r.headers["content-type"].startswith("application/problem+json")
     assert all(e.startswith("header.last-event-id: ") for e in r.json()["errors"]), r.json()
 
 

@@ -316,7 +316,8 @@ def test_an_asset_is_usable_only_by_who_uploaded_it(farm, users):
     refused = bob.post("/v1/jobs", json=scene)
     assert refused.status_code == 422 and f"unknown asset {sha}" in refused.text, refused.text
     assert bob.get(f"/v1/assets/{sha}").status_code == 404 and bob.head(f"/v1/assets/{sha}").status_code == 404
-    assert bob.get(f"/v1/assets/{sha}").json() == {"detail": f"asset {sha} not found", "errors": [f"asset {sha} not found"]}
+    refused = bob.get(f"/v1/assets/{sha}").json()
+    assert (refused["detail"], refused["errors"]) == (f"asset {sha} not found", [f"asset {sha} not found"])
     # What may use it: its uploader, an admin, the worker token.
     submit(alice, scene)
     submit(root, scene)

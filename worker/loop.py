@@ -465,7 +465,9 @@ class Worker:
 
 
 def run(settings: Settings | None = None) -> None:
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    from service.logging_setup import configure_logging
+
+    configure_logging(settings or get_settings())
     worker = Worker(settings)
     worker.install_signals()
     worker.run()

@@ -1,8 +1,9 @@
 """The app factory: `create_app(settings)` wires the queue, storage and routes together.
 
 The API never imports the worker or pyopencl: it starts fast and runs on a
-machine without OpenCL. Every error body is ``{"detail", "errors"}``
-(`jobs.ErrorBody`); request validation errors are 422 with one message per
+machine without OpenCL. Every error body is an RFC 9457 problem details
+object, ``application/problem+json`` with ``type``, ``title``, ``status``,
+``detail``, ``instance`` and ``errors`` (`service.api.problem_details`); request validation errors are 422 with one message per
 wrong field (``query.priority: ...``); Redis being unreachable is 503, so a
 client (or a worker) knows to retry. No error body names a file of the
 server's: paths in an error's text are replaced by ``<path>``
@@ -40,8 +41,13 @@ from ..protocol.queue import Queue, connect
 from ..scene import Scene
 from ..settings import Settings, get_settings
 from ..storage import Storage
+from .access_log import AccessLog
 from .assembly import Assembler
 from .deps import ApiError, Farm, require_client
+from .head_requests import HeadAsGet
+from .http_caching import ConditionalGet
+from .http_metrics import HttpMetrics
+from .problem_details import document_problems, problem_response
 from .redaction import Redactor
 from .request_body import BodyIdleTimeout
 from .routes import assets, dashboard, events, health, jobs, me, metrics, photons, results, workers
@@ -57,28 +63,30 @@ def _field(loc: tuple) -> str:
 
 
 def _install_error_handlers(app: FastAPI, redact: Redactor) -> None:
-    def body(status: int, detail: str, errors: list[str], headers: Mapping[str, str] | None = None) -> JSONResponse:
-        """Every error body, with the server's paths taken out (whoever raised it)."""
-        return JSONResponse({"detail": redact(detail), "errors": [redact(e) for e in errors]}, status_code=status, headers=headers)
+    def body(
+        request: Request, status: int, detail: str, errors: list[str], headers: Mapping[str, str] | None = None
+    ) -> JSONResponse:
+        """Every error body (problem details), with the server's paths taken out (whoever raised it)."""
+        return problem_response(status, redact(detail), [redact(e) for e in errors], headers, request.url.path)
 
     @app.exception_handler(ApiError)
-    async def api_error(_: Request, e: ApiError):
-        return body(e.status, e.detail, e.errors, e.headers)
+    async def api_error(request: Request, e: ApiError):
+        return body(request, e.status, e.detail, e.errors, e.headers)
 
     @app.exception_handler(RequestValidationError)
-    async def request_invalid(_: Request, e: RequestValidationError):
+    async def request_invalid(request: Request, e: RequestValidationError):
         errors = [f"{_field(tuple(err['loc']))}: {err['msg']}" for err in e.errors()]
-        return body(422, "the request is invalid", errors)
+        return body(request, 422, "the request is invalid", errors)
 
     @app.exception_handler(StarletteHTTPException)
-    async def http_error(_: Request, e: StarletteHTTPException):
-        return body(e.status_code, str(e.detail), [str(e.detail)], e.headers)
+    async def http_error(request: Request, e: StarletteHTTPException):
+        return body(request, e.status_code, str(e.detail), [str(e.detail)], e.headers)
 
     @app.exception_handler(redis.RedisError)
-    async def redis_down(_: Request, e: redis.RedisError):
+    async def redis_down(request: Request, e: redis.RedisError):
         log.warning("Redis error: %s", e)
         msg = f"Redis is unavailable: {e}"
-        return body(503, msg, [msg], {"Retry-After": "1"})
+        return body(request, 503, msg, [msg], {"Retry-After": "1"})
 
 
 def _install_docs(app: FastAPI) -> None:
@@ -116,6 +124,7 @@ def _openapi(app: FastAPI):
         imported = ImportRequest.model_json_schema(ref_template="#/components/schemas/{model}", by_alias=True)
         schemas.update(imported.pop("$defs", {}))
         schemas["ImportRequest"] = imported
+        document_problems(doc)
         # The session cookie authorizes only GET and HEAD (see deps): say so per operation.
         for ops in doc.get("paths", {}).values():
             for method, op in ops.items():
@@ -179,6 +188,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.farm = farm
     _install_error_handlers(app, Redactor(settings.data))
     app.add_middleware(BodyIdleTimeout, seconds=settings.body_idle_timeout_seconds)
+    # HTTP conventions and observability (added last = outermost): 304s, HEAD, the access log and latency.
+    app.state.http_metrics = HttpMetrics()
+    app.add_middleware(ConditionalGet)
+    app.add_middleware(HeadAsGet)
+    app.add_middleware(AccessLog, metrics=app.state.http_metrics, enabled=settings.access_log)
     for module in (assets, jobs, results, photons, events, workers, health, metrics, me):
         app.include_router(module.router)
     app.include_router(jobs.reader_router)

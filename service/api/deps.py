@@ -27,7 +27,7 @@ from .assembly import Assembler
 
 
 class ApiError(Exception):
-    """An HTTP error whose body is ``{"detail": ..., "errors": [...]}`` (see `jobs.ErrorBody`)."""
+    """An HTTP error; its body is problem details with ``detail`` and ``errors`` (see `service.api.problem_details`)."""
 
     def __init__(self, status: int, detail: str, errors: list[str] | None = None, headers: dict | None = None):
         self.status = status
@@ -260,8 +260,8 @@ def require_anyone(
 
 def error_responses(*codes: int) -> dict:
     """OpenAPI response entries for the error codes a route can return (401 brings 403 along)."""
-    from ..jobs import ErrorBody
+    from .problem_details import ProblemDetails
 
     if 401 in codes and 403 not in codes:
         codes = tuple(sorted((*codes, 403)))
-    return {code: {"model": ErrorBody} for code in codes}
+    return {code: {"model": ProblemDetails} for code in codes}

@@ -18,11 +18,12 @@ any of this runs, is the server's (`service.api.server`).
 from __future__ import annotations
 
 import asyncio
-import json
 import logging
 
 from starlette.requests import ClientDisconnect
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from .problem_details import PROBLEM_JSON, problem_bytes
 
 log = logging.getLogger("clfarm.api.request_body")
 
@@ -89,7 +90,7 @@ def _client(scope: Scope) -> str:
 
 async def _send_timeout(send: Send, seconds: float) -> None:
     detail = f"body: no data for {seconds:g} s (body_idle_timeout_seconds); the request is dropped"
-    body = json.dumps({"detail": detail, "errors": [detail]}).encode()
-    headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()), (b"connection", b"close")]
+    body = problem_bytes(408, detail)
+    headers = [(b"content-type", PROBLEM_JSON.encode()), (b"content-length", str(len(body)).encode()), (b"connection", b"close")]
     await send({"type": "http.response.start", "status": 408, "headers": headers})
     await send({"type": "http.response.body", "body": body, "more_body": False})

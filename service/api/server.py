@@ -20,22 +20,23 @@ httptools is installed, so the guard holds everywhere.
 from __future__ import annotations
 
 import asyncio
-import json
 import logging
 
 import uvicorn
 from uvicorn.protocols.http.h11_impl import H11Protocol
 
+from ..logging_setup import configure_logging
 from ..settings import Settings
 from .app import create_app
+from .problem_details import problem_bytes
 
 log = logging.getLogger("clfarm.api.server")
 
-# The API's error body ({"detail", "errors"}), written by hand: h11 sends a response only to a request it has parsed.
+# The API's error body (problem details), written by hand: h11 sends a response only to a request it has parsed.
 _TIMEOUT_DETAIL = "the request line and headers did not arrive within header_timeout_seconds"
-_TIMEOUT_BODY = json.dumps({"detail": _TIMEOUT_DETAIL, "errors": [_TIMEOUT_DETAIL]}).encode()
+_TIMEOUT_BODY = problem_bytes(408, _TIMEOUT_DETAIL)
 _REQUEST_TIMEOUT = (
-    b"HTTP/1.1 408 Request Timeout\r\ncontent-type: application/json\r\nconnection: close\r\n"
+    b"HTTP/1.1 408 Request Timeout\r\ncontent-type: application/problem+json\r\nconnection: close\r\n"
     b"content-length: %d\r\n\r\n%s" % (len(_TIMEOUT_BODY), _TIMEOUT_BODY)
 )
 
@@ -103,11 +104,14 @@ def serve(settings: Settings, fd: int | None = None) -> None:
     inherited socket, already bound and listening (the farm that started us claimed the port)."""
     import socket
 
+    configure_logging(settings)
     config = uvicorn.Config(
         create_app(settings),
         host=settings.host,
         port=settings.port,
         log_level="warning",
+        log_config=None,  # the process's logging is ours (service.logging_setup), JSON included
+        access_log=False,  # the app writes its own access log, with the user and the route (service.api.access_log)
         timeout_graceful_shutdown=5,
         http=header_timeout_protocol(settings.header_timeout_seconds),
     )

@@ -15,6 +15,7 @@ from ...jobs import AssetInfo
 from ...storage import TooLarge
 from ...users import User
 from ..deps import ApiError, Farm, current_user, error_responses, get_farm, may_use_asset, require_client, require_reader
+from ..http_caching import IMMUTABLE
 
 # Clients upload; clients and workers (which fetch a job's meshes and grids) read. The bytes are
 # stored once, whoever uploads them; the farm records who did (every uploader of the same bytes),
@@ -78,12 +79,13 @@ async def upload_asset(
 def get_asset(sha256: str = ShaPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)):
     if not farm.storage.has_asset(sha256) or not may_use_asset(farm, user, sha256):
         raise ApiError(404, f"asset {sha256} not found")
-    return FileResponse(farm.storage.asset_path(sha256), media_type="application/octet-stream")
+    # Content-addressed: the bytes under a sha256 never change.
+    return FileResponse(farm.storage.asset_path(sha256), media_type="application/octet-stream", headers={"Cache-Control": IMMUTABLE})
 
 
 @router.head("/{sha256}", dependencies=[Depends(require_reader)], responses=error_responses(401, 404, 422))
 def head_asset(sha256: str = ShaPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)) -> Response:
     if not farm.storage.has_asset(sha256) or not may_use_asset(farm, user, sha256):
         raise ApiError(404, f"asset {sha256} not found")
-    size = farm.storage.asset_path(sha256).stat().st_size
-    return Response(status_code=200, headers={"content-length": str(size)}, media_type="application/octet-stream")
+    # The GET's headers (length, ETag, Cache-Control); FileResponse sends no body to a HEAD.
+    return get_asset(sha256, farm, user)

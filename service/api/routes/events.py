@@ -1,7 +1,8 @@
 """Live job events as Server-Sent Events (see `service.events`).
 
 ``Last-Event-ID`` resumes a stream after the event of that id (a stream entry
-id, ``<ms>-<seq>``). An id that is not one (another shape, or a part past
+id, ``<ms>-<seq>``, or ``<ms>-<seq>.1`` for the ``progress`` made from that
+entry and the ``snapshot``: see `service.events`). An id that is not one (another shape, or a part past
 2^64 - 1, which Redis refuses) is a 422 naming the header, before the stream
 starts: never a 200 cut short. A well-formed id past the job's last event
 was never sent for this job (it is another job's, or the events after it
@@ -16,7 +17,7 @@ from fastapi import APIRouter, Depends, Header, Request
 from sse_starlette.sse import EventSourceResponse
 from starlette.concurrency import run_in_threadpool
 
-from ...events import job_events
+from ...events import DERIVED, job_events, split_id
 from ...users import User
 from ..deps import ApiError, Farm, current_user, error_responses, get_farm, require_client
 from .jobs import JobPath, _job_or_404
@@ -28,7 +29,7 @@ _ID_PART_MAX = 2**64 - 1  # a stream id is two unsigned 64-bit numbers
 
 def _event_id(value: str) -> tuple[int, int]:
     """(ms, seq) of a ``Last-Event-ID``; a 422 naming the header if Redis could not take it."""
-    ms, _, seq = value.partition("-")
+    ms, _, seq = split_id(value)[0].partition("-")
     # The header's pattern allows any Unicode digits; Redis reads ASCII ones only.
     if not (ms.isascii() and seq.isascii()) or max(int(ms), int(seq)) > _ID_PART_MAX:
         shown = value[:64].encode("ascii", "backslashreplace").decode()
@@ -52,7 +53,7 @@ async def job_event_stream(
     job_id: str = JobPath,
     last_event_id: str | None = Header(
         default=None,
-        pattern=r"^\d+-\d+$",
+        pattern=r"^\d+-\d+(\.1)?$",
         description="resume after this event; one past the job's last event starts afresh, with a snapshot",
     ),
     farm: Farm = Depends(get_farm),
@@ -61,7 +62,8 @@ async def job_event_stream(
     await run_in_threadpool(_job_or_404, farm, job_id, False, user)
     if last_event_id is not None:
         after = _event_id(last_event_id)
-        last_event_id = None if after > _event_id(await farm.events.last_id(job_id)) else f"{after[0]}-{after[1]}"
+        derived = DERIVED if split_id(last_event_id)[1] else ""
+        last_event_id = None if after > _event_id(await farm.events.last_id(job_id)) else f"{after[0]}-{after[1]}{derived}"
 
     async def snapshot():
         job = await run_in_threadpool(farm.queue.get_job, job_id, tiles=False)

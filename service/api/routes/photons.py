@@ -31,6 +31,7 @@ from ...jobs import TileState
 from ...protocol.photons import PhotonUploadError, check_photon_upload, concat_photon_lists, max_upload_bytes
 from ...users import User
 from ..deps import ApiError, Farm, check_job_owner, current_user, error_responses, get_farm, require_reader, require_worker
+from ..http_caching import IMMUTABLE
 from ..uploads import fence_is_current, fence_query, read_body
 from .jobs import JobPath, _job_or_404
 from .results import UploadOutcome
@@ -123,7 +124,9 @@ def get_photon_pass(job_id: str = JobPath, pass_index: int = PassPath, farm: Far
     path = farm.storage.photon_pass_path(job_id, pass_index)
     if not path.is_file():
         _build_pass(farm, integ, job_id, pass_index)
-    return FileResponse(path, media_type="application/octet-stream", filename=f"{job_id}-photons-{pass_index}.npy")
+    return FileResponse(
+        path, media_type="application/octet-stream", filename=f"{job_id}-photons-{pass_index}.npy", headers={"Cache-Control": IMMUTABLE}
+    )
 
 
 def _build_pass(farm: Farm, integ, job_id: str, pass_index: int) -> None:

@@ -21,6 +21,7 @@ from ...protocol.tile_result import TileResult
 from ...scene.tiles import splat_region
 from ...users import User
 from ..deps import ApiError, Farm, current_user, error_responses, get_farm, require_client, require_worker
+from ..http_caching import IMMUTABLE, REVALIDATE, etag_of
 from ..uploads import fence_is_current, fence_query, read_body
 from .jobs import JobPath, _job_or_404
 
@@ -47,7 +48,7 @@ def get_image(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User 
     path = farm.storage.image_path(job_id)
     if job.state != JobState.done or not path.is_file():
         raise ApiError(409, f"job {job_id} is {job.state.value}; the image exists once it is done")
-    return FileResponse(path, media_type="image/x-exr", filename=f"{job_id}.exr")
+    return FileResponse(path, media_type="image/x-exr", filename=f"{job_id}.exr", headers={"Cache-Control": IMMUTABLE})
 
 
 @router.get(
@@ -59,11 +60,12 @@ def get_preview(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: Use
     job = _job_or_404(farm, job_id, tiles=False, user=user)
     stored = farm.storage.preview_path(job_id)
     if job.state == JobState.done and stored.is_file():
-        return FileResponse(stored, media_type="image/png")
+        return FileResponse(stored, media_type="image/png", headers={"Cache-Control": IMMUTABLE})
     png = farm.assembler.preview_png(job_id, job.counts.total)
     if png is None:
         raise ApiError(404, f"job {job_id} not found")
-    return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})
+    # Changes with every finished tile: keep it, but ask each time (If-None-Match: a 304 until a tile lands).
+    return Response(png, media_type="image/png", headers={"Cache-Control": REVALIDATE, "ETag": etag_of(png)})
 
 
 @router.get(
@@ -79,7 +81,7 @@ def get_tile(job_id: str = JobPath, tile: int = TilePath, farm: Farm = Depends(g
     path = farm.storage.tile_path(job_id, tile)
     if not path.is_file():
         raise ApiError(409, f"tile {tile} of job {job_id} is not done yet")
-    return FileResponse(path, media_type="image/x-exr", filename=f"{job_id}-{tile}.exr")
+    return FileResponse(path, media_type="image/x-exr", filename=f"{job_id}-{tile}.exr", headers={"Cache-Control": IMMUTABLE})
 
 
 @router.put(
