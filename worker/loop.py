@@ -63,6 +63,7 @@ from service.settings import Settings, get_settings
 from .api_client import ApiClient, ApiRefused, GaveUp
 from .assets import AssetSource
 from .scene_cache import SceneCache
+from .task_log import TaskLogCapture
 
 if TYPE_CHECKING:
     from .device import Device
@@ -100,6 +101,7 @@ class _InFlight:
     started: float = field(default_factory=time.monotonic)
     grace_until: float = 0.0
     progress: str = ""
+    samples: int = 0  # what the tile renders: pixels x spp (the worker's samples-per-second figure)
     _settled: bool = False
     _lock: threading.Lock = field(default_factory=threading.Lock)
 
@@ -130,7 +132,11 @@ class Worker:
         self.interval = min(1.0, s.lease_seconds / 4)
         self.ring = _Ring()
         logging.getLogger("clfarm").addHandler(self.ring)
+        self.task_log = TaskLogCapture()  # each task's own records, stored with its failure
+        logging.getLogger().addHandler(self.task_log)
         self.tiles_done = 0
+        self.samples_rendered = 0
+        self.render_seconds = 0.0
 
     # -- process ----------------------------------------------------------------------
     def install_signals(self) -> None:
@@ -220,6 +226,8 @@ class Worker:
             "tile": cur.task.tile if cur and cur.task.kind == "tile" else "",
             "photon_task": cur.task.tile if cur and cur.task.kind == "photon" else "",
             "scenes_built": self.cache.builds,
+            "samples_rendered": self.samples_rendered,
+            "render_seconds": repr(self.render_seconds),
         }
 
     def _lease_loop(self) -> None:
@@ -309,6 +317,10 @@ class Worker:
         photon_source = (lambda p: self._photon_pass(job_id, p)) if scene.integrator.type == "photon" else None
         renderer = SceneRenderer(scene, assets, self.device, photon_source=photon_source)
         log.info("job %s: scene ready in %.2f s", job_id, renderer.prepare_seconds)
+        try:
+            self.queue.observe("scene_prepare_seconds", renderer.prepare_seconds)
+        except redis.RedisError as e:  # a figure lost is no reason to fail the tile
+            log.debug("could not record the scene's preparation time (%s)", e)
         return renderer, tile_grid(scene.film)
 
     def _photon_pass(self, job_id: str, pass_index: int):
@@ -330,6 +342,10 @@ class Worker:
         return photons
 
     def _run_task(self, task: Task) -> None:
+        with self.task_log.task(_log_key(task)):
+            self._run_task_logged(task)
+
+    def _run_task_logged(self, task: Task) -> None:
         from .render import RenderCancelled
 
         cur = _InFlight(task)
@@ -350,6 +366,8 @@ class Worker:
                     send, seconds = self._trace_photons(renderer, task, should_stop)
                 else:
                     send, seconds = self._render_tile(renderer, grid, task, should_stop, on_pass)
+                    tile = grid[task.tile]
+                    cur.samples = tile.width * tile.height * renderer.scene.integrator.spp
             finally:
                 self.current = None
                 mine = cur.settle()
@@ -412,6 +430,11 @@ class Worker:
             self._upload_thread = None
 
     def _upload(self, cur: _InFlight, send, seconds: float) -> None:
+        with self.task_log.task(_log_key(cur.task)):
+            self._upload_logged(cur, send, seconds)
+        self.task_log.pop(_log_key(cur.task))  # ended (a failure took its lines already)
+
+    def _upload_logged(self, cur: _InFlight, send, seconds: float) -> None:
         task = cur.task
         try:
             # Once rendered, keep trying through an API outage even while stopping:
@@ -419,6 +442,9 @@ class Worker:
             outcome = send(lambda: not (cur.lost.is_set() or cur.cancelled.is_set()))
             cur.uploaded.set()
             self.tiles_done += 1
+            if task.kind == "tile":
+                self.samples_rendered += cur.samples
+                self.render_seconds += seconds
             log.info("job %s %s: %s (%.2f s)", task.job, task.name, outcome.get("status"), seconds)
         except GaveUp:
             self._give_back(cur)
@@ -449,19 +475,33 @@ class Worker:
         error = f"{type(e).__name__}: {e}"
         log.error("job %s %s failed: %s", task.job, task.name, error)
         lines = list(self.ring.lines)
+        own = self.task_log.pop(_log_key(task))  # what this task logged, and nothing else
         if with_traceback:
-            lines += traceback.format_exc().rstrip().splitlines()[-15:]
+            trace = traceback.format_exc().rstrip().splitlines()
+            lines += trace[-15:]
+            own += trace
         if not isinstance(e, TaskTimeout):
             self.cache.drop(task.job)  # a failed build or a broken renderer is not reused
+
+        def report() -> str:
+            # The attempt's log first: it is there when the failure (and the job's end) is seen.
+            self.queue.store_task_log(task.job, task.kind, task.tile, task.attempt, self.id, error, own)
+            return self.queue.fail(self.id, task, error, lines)
+
         try:
             status = self._redis(
-                lambda: self.queue.fail(self.id, task, error, lines),
+                report,
                 give_up_when_stopping=give_up_when_stopping,
                 patience=None if give_up_when_stopping else self.settings.lease_seconds,
             )
             log.info("job %s %s: failure recorded (%s)", task.job, task.name, status)
         except (redis.RedisError, GaveUp) as e2:
             log.error("could not record the failure of %s (%s); its lease will hand it on", task.name, e2)
+
+
+def _log_key(task: Task) -> tuple[str, str, int, str]:
+    """One attempt of one task (the fence tells attempts apart)."""
+    return (task.job, task.kind, task.tile, task.fence)
 
 
 def run(settings: Settings | None = None) -> None:

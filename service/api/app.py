@@ -50,7 +50,7 @@ from .http_metrics import HttpMetrics
 from .problem_details import document_problems, problem_response
 from .redaction import Redactor
 from .request_body import BodyIdleTimeout
-from .routes import assets, dashboard, events, health, jobs, me, metrics, photons, results, workers
+from .routes import assets, dashboard, events, health, jobs, me, metrics, photons, results, tile_logs, workers
 
 log = logging.getLogger("clfarm.api")
 
@@ -193,7 +193,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(ConditionalGet)
     app.add_middleware(HeadAsGet)
     app.add_middleware(AccessLog, metrics=app.state.http_metrics, enabled=settings.access_log)
-    for module in (assets, jobs, results, photons, events, workers, health, metrics, me):
+    for module in (assets, jobs, results, photons, events, workers, health, metrics, me, tile_logs):
         app.include_router(module.router)
     app.include_router(jobs.reader_router)
     app.include_router(dashboard.session_router)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections import OrderedDict
 from concurrent.futures import ThreadPoolExecutor
 
@@ -106,6 +107,7 @@ class Assembler:
                 log.exception("could not record the failure of job %s (its guard will lapse and it will be retried)", job_id)
 
     def finalize(self, job_id: str) -> None:
+        began = time.perf_counter()
         scene = self.scene(job_id)
         job = self.queue.get_job(job_id, tiles=False)
         if scene is None or job is None:
@@ -134,11 +136,20 @@ class Assembler:
         write_frame(self.storage.image_path(job_id), image, scene, seconds, __version__)
         if self.queue.finish_assembly(job_id, seconds):
             render_cache.remember(self.queue, scene, job)  # the owner's next submit of this scene is answered with it
+            self._observe_done(job.created_at, time.perf_counter() - began)
         # The stored preview comes after "done" (it is not the result): until it exists,
         # GET preview.png assembles one from the tiles, which are kept.
         write_png(self.storage.preview_path(job_id), image)
         with self._lock:
             self._previews.pop(job_id, None)
+
+    def _observe_done(self, created_at: float, assembly_seconds: float) -> None:
+        """The job's duration and its assembly time into /metrics (once: only the finishing call gets here)."""
+        try:
+            self.queue.observe("assembly_seconds", assembly_seconds)
+            self.queue.observe("job_seconds", self.queue.now() - created_at)
+        except Exception:  # a figure lost is no reason to fail a finished job
+            log.exception("recording the metrics of a finished job failed")
 
     def recover(self) -> list[str]:
         """Assemble the jobs whose assembler vanished; returns their ids."""

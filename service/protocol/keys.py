@@ -12,6 +12,7 @@ Keys (prefix ``p``, default ``clfarm``)::
     p:job:<id>:photons         HASH the same per photon task N (pass * photon_chunks + chunk)
     p:job:<id>:events          STREAM of job events (SSE)
     p:job:<id>:log             LIST of worker log lines (failures)
+    p:job:<id>:tasklogs        HASH <kind>:<n>:<attempt> → JSON log of a failed task attempt (tile_logs)
     p:job:<id>:workerfails     HASH worker → failed tiles; p:job:<id>:blocklist SET
     p:job:<id>:finalize        STRING guard: "assembling" (with TTL) or "done"
     p:idem:<user>:<token>      STRING job id (idempotent submit: a client token is per user); p:token:<token>
@@ -25,7 +26,8 @@ Keys (prefix ``p``, default ``clfarm``)::
     p:tasks:NNN                STREAM of tasks of priority NNN, group "workers"
     p:doorbell                 STREAM rung on every enqueue; idle workers block on it
     p:workers                  ZSET worker id by last heartbeat (ms); p:worker:<id> HASH
-    p:stats                    HASH tiles rendered, tile-seconds histogram
+    p:stats                    HASH tiles rendered, tile-seconds histogram; failures/retries/takeovers:<kind>,
+                               h:<histogram>:le:<bound>|count|sum (farm_metrics)
     p:clock                    HASH the queue's heartbeat: seen (last script), grace_until, outages
 
 All times come from the Redis clock (``TIME``), in milliseconds. The Lua scripts

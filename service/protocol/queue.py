@@ -14,6 +14,8 @@ Where each concern lives (``service/protocol/``)::
     worker_registration.py  heartbeats, the worker list, the queue's own clock (outages)
     accounting.py           per-client counts, per-user job index, asset owners, session key
     stats.py                the figures of ``/metrics``
+    farm_metrics.py         failures, retries, takeovers, job/assembly/scene-prepare histograms, per-worker rates
+    tile_logs.py            the log records of each failed task attempt (GET .../tiles/{n}/log)
     render_cache_index.py   a user's done job by its render key (service.render_cache)
     service/events.py       `AsyncEvents`: a job's event stream read for SSE
 
@@ -66,12 +68,14 @@ import redis
 from ..jobs import Job, JobList, JobState, TileState
 from .accounting import Accounting
 from .connection import MAX_BLOCK_SECONDS, SOCKET_TIMEOUT, QueueUnavailable, connect
+from .farm_metrics import FarmMetrics
 from .keys import GROUP
 from .records import job_from
 from .render_cache_index import RenderCacheIndex
 from .scripts import Scripts
 from .stats import TILE_SECONDS_BUCKETS, QueueStats
 from .tasks import FENCE_HEX_DIGITS, TASK_KINDS, Stage, Task, new_fence
+from .tile_logs import TileLogs
 from .worker_registration import WorkerRegistration
 
 __all__ = [
@@ -101,7 +105,7 @@ def _finite_seconds(name: str, value: Any) -> float:
     return v
 
 
-class Queue(Accounting, WorkerRegistration, QueueStats, RenderCacheIndex):
+class Queue(Accounting, WorkerRegistration, QueueStats, RenderCacheIndex, FarmMetrics, TileLogs):
     """The farm's Redis protocol. Thread-safe (redis-py pools connections)."""
 
     def __init__(

@@ -35,6 +35,7 @@ local function adopt(sk, e, takeover)
   end
   local attempts = redis.call('HINCRBY', tk, 'a:' .. n, 1)
   if takeover then
+    redis.call('HINCRBY', P .. ':stats', 'takeovers:' .. kind, 1)  -- farm_metrics
     emit(jid, 'takeover', ev(kind, n, {worker = worker, previous = prev or cjson.null, attempt = attempts}))
     log_lines(jid, {task_name(kind, n) .. ': worker ' .. (prev or '?') .. ' stopped renewing its lease; taken over by ' .. worker})
     if attempts > max_attempts then

@@ -16,6 +16,7 @@ if f ~= fence or s ~= 'rendering' or w ~= worker then
   return 'stale'
 end
 drop_entry(sk, id)
+redis.call('HINCRBY', P .. ':stats', 'failures:' .. kind, 1)  -- farm_metrics
 local attempts = tonumber(redis.call('HGET', tk, 'a:' .. n) or '1')
 redis.call('HSET', tk, 'e:' .. n, err)
 local tagged = {}
@@ -52,5 +53,6 @@ if blocked then
 end
 enqueue(jid, kind, n, ensure_band(redis.call('HGET', jk, 'priority')))
 ring()
+redis.call('HINCRBY', P .. ':stats', 'retries:' .. kind, 1)  -- farm_metrics
 emit(jid, kind, ev(kind, n, {state = 'queued', reason = 'retry', attempt = attempts}))
 return 'requeued'
