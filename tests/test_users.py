@@ -137,6 +137,7 @@ MATRIX: dict[tuple[str, str], tuple] = {
     ("GET", "/v1/jobs/{job_id}/image.exr"): CLIENT_ON_JOB,
     ("GET", "/v1/jobs/{job_id}/preview.png"): CLIENT_ON_JOB,
     ("GET", "/v1/jobs/{job_id}/tiles/{tile}.exr"): CLIENT_ON_JOB,
+    ("GET", "/v1/jobs/{job_id}/tiles/{tile}/log"): CLIENT_ON_JOB,
     ("PUT", "/v1/jobs/{job_id}/tiles/{tile}.exr"): WORKER_ONLY,
     ("PUT", "/v1/jobs/{job_id}/photons/{pass_index}/{chunk}.npy"): WORKER_ONLY,
     ("GET", "/v1/jobs/{job_id}/photons/{pass_index}.npy"): READER_ON_OBJECT,

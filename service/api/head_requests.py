@@ -2,7 +2,7 @@
 
 FastAPI routes answer only the methods they name, so without this a ``HEAD``
 of ``/v1/jobs/{id}/image.exr`` is a 405. `HeadAsGet` runs a ``HEAD`` request
-as the ``GET`` of the same URL (the same auth, the same status, the same
+that the app refuses with 405 again, as the ``GET`` of the same URL (the same auth, the same status, the same
 ``Content-Type``, ``Content-Length``, ``ETag`` and ``Cache-Control``) and
 sends the response's start only: once the headers are out the handler is
 stopped, so a ``HEAD`` of a large file reads none of it and a ``HEAD`` of an
@@ -16,7 +16,6 @@ import asyncio
 import contextlib
 from collections.abc import Callable
 
-from starlette.routing import Match
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 
@@ -59,25 +58,26 @@ async def send_start_only(
 
 
 class HeadAsGet:
-    """ASGI middleware: a HEAD request is the GET of its URL, answered without the body."""
+    """ASGI middleware: a HEAD request that the app refuses (405) is the GET of its URL, without the body."""
 
     def __init__(self, app: ASGIApp):
         self.app = app
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http" or scope["method"] != "HEAD" or self._head_route_matches(scope):
+        if scope["type"] != "http" or scope["method"] != "HEAD":
             await self.app(scope, receive, send)
             return
-        scope["method"] = "GET"  # in place: the access log (outside) reads the route and the user from this scope
-        await send_start_only(self.app, scope, receive, send, lambda message: message)
+        # HEAD first, as it is: a route that names HEAD (or a Starlette route, a static file) answers it.
+        refused = False
 
-    @staticmethod
-    def _head_route_matches(scope: Scope) -> bool:
-        """Whether a route names HEAD itself (its own answer, not the GET's)."""
-        app = scope.get("app")
-        for route in getattr(getattr(app, "router", None), "routes", ()):
-            if "HEAD" in (getattr(route, "methods", None) or ()) and "GET" not in route.methods:
-                match, _ = route.matches(scope)
-                if match == Match.FULL:
-                    return True
-        return False
+        async def unless_refused(message: Message) -> None:
+            nonlocal refused
+            if message["type"] == "http.response.start" and message["status"] == 405:
+                refused = True
+            if not refused:
+                await send(message)
+
+        await self.app(scope, receive, unless_refused)
+        if refused:  # no route takes HEAD there: the GET's answer, headers only
+            scope["method"] = "GET"  # in place: the access log (outside) reads the route and the user from this scope
+            await send_start_only(self.app, scope, receive, send, lambda message: message)

@@ -36,7 +36,14 @@ class ProblemDetails(BaseModel):
     errors: list[str] = Field(default_factory=list, description="one message per wrong field, each naming it")
 
 
+# RFC 9110's names, whatever this Python's http module says (3.11 still has "Unprocessable Entity").
+_RFC9110_TITLES = {413: "Content Too Large", 422: "Unprocessable Content"}
+
+
 def title(status: int) -> str:
+    """The status code's phrase (RFC 9110)."""
+    if status in _RFC9110_TITLES:
+        return _RFC9110_TITLES[status]
     try:
         return HTTPStatus(status).phrase
     except ValueError:
