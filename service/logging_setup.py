@@ -77,4 +77,5 @@ def configure_logging(settings, stream=None) -> None:
     logging.getLogger("clfarm").setLevel(level)
     for name in QUIET_LOGGERS:
         logging.getLogger(name).setLevel(max(level, logging.WARNING))
+    logging.captureWarnings(True)  # Python warnings (a library's deprecations) become records, in the same format
 
