@@ -40,39 +40,39 @@ paths:
                 $ref: '#/components/schemas/AssetInfo'
         '401':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unauthorized
         '403':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Forbidden
         '411':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Length Required
         '413':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Request Entity Too Large
         '422':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unprocessable Entity
         '503':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Service Unavailable
       requestBody:
         required: true
@@ -107,27 +107,27 @@ paths:
             application/octet-stream: {}
         '401':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unauthorized
         '403':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Forbidden
         '404':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Not Found
         '422':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unprocessable Entity
     head:
       tags:
@@ -155,27 +155,27 @@ paths:
               schema: {}
         '401':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unauthorized
         '403':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Forbidden
         '404':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Not Found
         '422':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unprocessable Entity
   /v1/jobs:
     post:
@@ -234,45 +234,45 @@ paths:
                 $ref: '#/components/schemas/SubmitResult'
         '401':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unauthorized
         '403':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Forbidden
         '409':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Conflict
         '413':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Request Entity Too Large
         '422':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unprocessable Entity
         '429':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Too Many Requests
         '503':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Service Unavailable
       requestBody:
         required: true
@@ -333,27 +333,27 @@ paths:
                 $ref: '#/components/schemas/JobList'
         '401':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unauthorized
         '403':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Forbidden
         '422':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unprocessable Entity
         '503':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Service Unavailable
   /v1/jobs/{job_id}:
     get:
@@ -383,33 +383,33 @@ paths:
                 $ref: '#/components/schemas/Job'
         '401':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unauthorized
         '403':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Forbidden
         '404':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Not Found
         '422':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unprocessable Entity
         '503':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Service Unavailable
     delete:
       tags:
@@ -433,39 +433,39 @@ paths:
           description: Successful Response
         '401':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unauthorized
         '403':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Forbidden
         '404':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Not Found
         '409':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Conflict
         '422':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unprocessable Entity
         '503':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Service Unavailable
   /v1/jobs/{job_id}/cancel:
     post:
@@ -494,39 +494,39 @@ paths:
                 $ref: '#/components/schemas/Job'
         '401':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unauthorized
         '403':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Forbidden
         '404':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Not Found
         '409':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Conflict
         '422':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unprocessable Entity
         '503':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Service Unavailable
   /v1/jobs/{job_id}/retry:
     post:
@@ -555,39 +555,39 @@ paths:
                 $ref: '#/components/schemas/Job'
         '401':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unauthorized
         '403':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Forbidden
         '404':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Not Found
         '409':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Conflict
         '422':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unprocessable Entity
         '503':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Service Unavailable
   /v1/jobs/{job_id}/image.exr:
     get:
@@ -618,33 +618,33 @@ paths:
                 format: binary
         '401':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unauthorized
         '403':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Forbidden
         '404':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Not Found
         '409':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Conflict
         '422':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unprocessable Entity
   /v1/jobs/{job_id}/preview.png:
     get:
@@ -674,33 +674,33 @@ paths:
             image/png: {}
         '401':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unauthorized
         '403':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Forbidden
         '404':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Not Found
         '422':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unprocessable Entity
         '503':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Service Unavailable
   /v1/jobs/{job_id}/tiles/{tile}.exr:
     get:
@@ -740,33 +740,33 @@ paths:
                 format: binary
         '401':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unauthorized
         '403':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Forbidden
         '404':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Not Found
         '409':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Conflict
         '422':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unprocessable Entity
     put:
       tags:
@@ -822,51 +822,51 @@ paths:
                 $ref: '#/components/schemas/UploadOutcome'
         '401':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unauthorized
         '403':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Forbidden
         '404':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Not Found
         '409':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Conflict
         '410':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Gone
         '413':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Request Entity Too Large
         '422':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unprocessable Entity
         '503':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Service Unavailable
       requestBody:
         required: true
@@ -952,51 +952,51 @@ paths:
                 $ref: '#/components/schemas/UploadOutcome'
         '401':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unauthorized
         '403':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Forbidden
         '404':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Not Found
         '409':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Conflict
         '410':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Gone
         '413':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Request Entity Too Large
         '422':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unprocessable Entity
         '503':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Service Unavailable
       requestBody:
         required: true
@@ -1044,39 +1044,39 @@ paths:
                 format: binary
         '401':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unauthorized
         '403':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Forbidden
         '404':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Not Found
         '409':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Conflict
         '422':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unprocessable Entity
         '503':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Service Unavailable
   /v1/jobs/{job_id}/events:
     get:
@@ -1103,7 +1103,7 @@ paths:
         schema:
           anyOf:
           - type: string
-            pattern: ^\d+-\d+$
+            pattern: ^\d+-\d+(\.1)?$
           - type: 'null'
           description: resume after this event; one past the job's last event starts afresh, with a snapshot
           title: Last-Event-Id
@@ -1115,33 +1115,33 @@ paths:
             text/event-stream: {}
         '401':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unauthorized
         '403':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Forbidden
         '404':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Not Found
         '422':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unprocessable Entity
         '503':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Service Unavailable
   /v1/workers:
     get:
@@ -1162,21 +1162,21 @@ paths:
         '401':
           description: Unauthorized
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
         '403':
           description: Forbidden
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
         '503':
           description: Service Unavailable
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
       security:
       - clientToken: []
       - sessionCookie: []
@@ -1215,15 +1215,15 @@ paths:
         '401':
           description: Unauthorized
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
         '403':
           description: Forbidden
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
       security:
       - clientToken: []
       - workerToken: []
@@ -1241,15 +1241,15 @@ paths:
         '401':
           description: Unauthorized
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
         '403':
           description: Forbidden
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
       security:
       - clientToken: []
       - sessionCookie: []
@@ -1269,19 +1269,84 @@ paths:
         '401':
           description: Unauthorized
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
         '403':
           description: Forbidden
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
       security:
       - clientToken: []
       - workerToken: []
       - sessionCookie: []
+  /v1/jobs/{job_id}/tiles/{tile}/log:
+    get:
+      tags:
+      - results
+      summary: Get Tile Log
+      operationId: get_tile_log_v1_jobs__job_id__tiles__tile__log_get
+      security:
+      - clientToken: []
+      - sessionCookie: []
+      parameters:
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-z]{6,32}$
+          description: job id
+          title: Job Id
+        description: job id
+      - name: tile
+        in: path
+        required: true
+        schema:
+          type: integer
+          minimum: 0
+          description: tile index (row-major over the film window)
+          title: Tile
+        description: tile index (row-major over the film window)
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/TileLog'
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemDetails'
+          description: Unauthorized
+        '403':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemDetails'
+          description: Forbidden
+        '404':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemDetails'
+          description: Not Found
+        '422':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemDetails'
+          description: Unprocessable Entity
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemDetails'
+          description: Service Unavailable
   /v1/jobs/{job_id}/scene:
     get:
       tags:
@@ -1310,27 +1375,27 @@ paths:
                 $ref: '#/components/schemas/Scene'
         '401':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unauthorized
         '403':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Forbidden
         '404':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Not Found
         '422':
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
           description: Unprocessable Entity
   /v1/session:
     post:
@@ -1348,15 +1413,15 @@ paths:
         '401':
           description: Unauthorized
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
         '403':
           description: Forbidden
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
       security:
       - clientToken: []
     delete:
@@ -1370,15 +1435,15 @@ paths:
         '401':
           description: Unauthorized
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
         '403':
           description: Forbidden
           content:
-            application/json:
+            application/problem+json:
               schema:
-                $ref: '#/components/schemas/ErrorBody'
+                $ref: '#/components/schemas/ProblemDetails'
       security:
       - clientToken: []
 components:
@@ -1403,23 +1468,38 @@ components:
       - sha256
       - size
       title: AssetInfo
-    ErrorBody:
+    FailedAttempt:
       properties:
-        detail:
+        attempt:
+          type: integer
+          title: Attempt
+          description: which start of the tile failed (1 = the first)
+        worker:
           type: string
-          title: Detail
-          description: what went wrong, in one line
-        errors:
+          title: Worker
+          description: the worker that ran it
+        error:
+          type: string
+          title: Error
+          description: the error it reported
+        at:
+          type: number
+          title: At
+          description: when the failure was recorded (epoch seconds)
+        lines:
           items:
             type: string
           type: array
-          title: Errors
-          description: one message per wrong field, each naming it
+          title: Lines
+          description: what the worker logged while it worked on this attempt, then the traceback
       type: object
       required:
-      - detail
-      title: ErrorBody
-      description: 'Every 4xx/5xx body: ``errors`` lists field-naming messages (``shapes[3].material.ior: must be > 1``).'
+      - attempt
+      - worker
+      - error
+      - at
+      - lines
+      title: FailedAttempt
     Health:
       properties:
         status:
@@ -1736,6 +1816,45 @@ components:
       - chunk
       title: PhotonTaskInfo
       description: 'A photon task: photons [first, first + count) of pass ``pass_index``, the ``chunk``-th of the pass.'
+    ProblemDetails:
+      properties:
+        type:
+          type: string
+          title: Type
+          description: 'the problem type; about:blank: the status code says it all'
+          default: about:blank
+        title:
+          type: string
+          title: Title
+          description: the status code's phrase (Not Found, Unprocessable Content, ...)
+        status:
+          type: integer
+          title: Status
+          description: the HTTP status code, repeated
+        detail:
+          type: string
+          title: Detail
+          description: what went wrong, in one line
+        instance:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Instance
+          description: the request's path
+        errors:
+          items:
+            type: string
+          type: array
+          title: Errors
+          description: one message per wrong field, each naming it
+      type: object
+      required:
+      - title
+      - status
+      - detail
+      title: ProblemDetails
+      description: 'Every 4xx/5xx body (RFC 9457): ``errors`` lists field-naming messages (``shapes[3].material.ior: must
+        be > 1``).'
     Session:
       properties:
         auth:
@@ -1900,6 +2019,26 @@ components:
       - index
       - state
       title: TileInfo
+    TileLog:
+      properties:
+        job:
+          type: string
+          title: Job
+        tile:
+          type: integer
+          title: Tile
+        attempts:
+          items:
+            $ref: '#/components/schemas/FailedAttempt'
+          type: array
+          title: Attempts
+          description: the failed attempts, first first; empty if the tile never failed
+      type: object
+      required:
+      - job
+      - tile
+      - attempts
+      title: TileLog
     TileState:
       type: string
       enum:

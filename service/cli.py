@@ -385,6 +385,28 @@ def retry(ctx: typer.Context, job: str = typer.Argument(...)):
 
 @app.command()
 @_fail_on_errors
+def logs(
+    ctx: typer.Context,
+    job: str = typer.Argument(...),
+    tile: int | None = typer.Option(None, "--tile", min=0, help="the log of each failed attempt of this tile"),
+):
+    """The job's log (workers' failures and takeovers), or with --tile N what the worker logged on each failed attempt of tile N."""
+    with _client(_settings(ctx)) as client:
+        if tile is None:
+            for line in client.job(job).get("log") or []:
+                out.print(line, markup=False, highlight=False)
+            return
+        attempts = client.tile_log(job, tile)["attempts"]
+        if not attempts:
+            console.print(f"tile {tile} of job {job} has not failed")
+        for a in attempts:
+            out.print(f"== attempt {a['attempt']} on {a['worker']}: {a['error']}", markup=False, highlight=False)
+            for line in a["lines"]:
+                out.print(line, markup=False, highlight=False)
+
+
+@app.command()
+@_fail_on_errors
 def workers(ctx: typer.Context, as_json: bool = typer.Option(False, "--json")):
     """The farm's workers and what they are rendering."""
     with _client(_settings(ctx)) as client:

@@ -104,6 +104,10 @@ class FarmClient:
     def retry(self, job_id: str) -> dict:
         return self._json("POST", f"/v1/jobs/{job_id}/retry")
 
+    def tile_log(self, job_id: str, tile: int) -> dict:
+        """The failed attempts of a tile, each with what its worker logged (GET /v1/jobs/{id}/tiles/{n}/log)."""
+        return self._json("GET", f"/v1/jobs/{job_id}/tiles/{tile}/log")
+
     def delete(self, job_id: str) -> None:
         self._json("DELETE", f"/v1/jobs/{job_id}")
 

@@ -138,7 +138,8 @@ def test_a_client_that_disconnects_mid_upload_is_one_log_line(slow_farm):
         assert time.monotonic() < deadline, "no log line for the disconnect:\n" + log.read_text()[len(before) :]
         time.sleep(0.05)
     new = log.read_text()[len(before) :]
-    lines = [line for line in new.splitlines() if line.strip()]
+    # Besides the request's access record (service.api.access_log), which says 499.
+    lines = [line for line in new.splitlines() if line.strip() and "clfarm.api.access" not in line]
     assert "Traceback" not in new and len(lines) == 1, new
     assert "POST /v1/assets" in lines[0] and "disconnected after" in lines[0]
     assert list((slow_farm.data / "tmp").glob("*upload*")) == [], "the half upload is removed"

@@ -176,3 +176,18 @@ def test_a_takeover_is_counted_in_redis(redis_server):  # noqa: F811
     assert 'clfarm_task_failures_total{kind="tile"} 1.0' in text
     assert 'clfarm_task_retries_total{kind="tile"} 1.0' in text
     q.r.close()
+
+
+def test_clfarm_logs_prints_a_failed_tiles_log(farm, finished):
+    import subprocess
+    import sys
+
+    from service.localfarm import python_env
+
+    jid, job, _ = finished
+    n = next(t["index"] for t in job["tiles"] if t["attempts"] > 1)
+    env = python_env({"CLFARM_URL": farm.url})
+    run = subprocess.run([sys.executable, "-m", "service.cli", "logs", jid, "--tile", str(n)], env=env, capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    assert "== attempt 1 on faulty: RuntimeError: injected fault in tile" in run.stdout
+    assert f"about to fail tile {n}" in run.stdout
