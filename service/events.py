@@ -60,9 +60,7 @@ class AsyncEvents:
 
     async def read_one(self, job_id: str, entry_id: str) -> list[tuple[str, str, dict]]:
         """The entry ``entry_id`` of the job's stream ([] if there is none)."""
-        res = cast(
-            "list[tuple[str, dict[str, str]]]", await self.r.xrange(key(self.prefix, "job", job_id, "events"), entry_id, entry_id)
-        )
+        res = cast("list[tuple[str, dict[str, str]]]", await self.r.xrange(key(self.prefix, "job", job_id, "events"), entry_id, entry_id))
         return [(eid, f.get("type", ""), json.loads(f.get("data") or "{}")) for eid, f in res]
 
     async def last_id(self, job_id: str) -> str:

@@ -39,7 +39,7 @@ class JsonFormatter(logging.Formatter):
     """One JSON object per record: ts, level, logger, message, process, the ``extra`` fields, exc."""
 
     def format(self, record: logging.LogRecord) -> str:
-        out = {
+        out: dict[str, object] = {
             "ts": datetime.fromtimestamp(record.created, UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z"),
             "level": record.levelname,
             "logger": record.name,
@@ -78,4 +78,3 @@ def configure_logging(settings, stream=None) -> None:
     for name in QUIET_LOGGERS:
         logging.getLogger(name).setLevel(max(level, logging.WARNING))
     logging.captureWarnings(True)  # Python warnings (a library's deprecations) become records, in the same format
-

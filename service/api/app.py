@@ -63,9 +63,7 @@ def _field(loc: tuple) -> str:
 
 
 def _install_error_handlers(app: FastAPI, redact: Redactor) -> None:
-    def body(
-        request: Request, status: int, detail: str, errors: list[str], headers: Mapping[str, str] | None = None
-    ) -> JSONResponse:
+    def body(request: Request, status: int, detail: str, errors: list[str], headers: Mapping[str, str] | None = None) -> JSONResponse:
         """Every error body (problem details), with the server's paths taken out (whoever raised it)."""
         return problem_response(status, redact(detail), [redact(e) for e in errors], headers, request.url.path)
 

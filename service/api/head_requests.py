@@ -19,9 +19,7 @@ from collections.abc import Callable
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 
-async def send_start_only(
-    app: ASGIApp, scope: Scope, receive: Receive, send: Send, start: Callable[[Message], Message | None]
-) -> None:
+async def send_start_only(app: ASGIApp, scope: Scope, receive: Receive, send: Send, start: Callable[[Message], Message | None]) -> None:
     """Run ``app``; when it starts its response, ``start(message)`` says what to do: a message (a start)
     is sent with an empty body and the app is stopped there; None lets the response through whole.
 
