@@ -41,6 +41,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from .cli_denoise import denoise as denoise_command
+from .logging_setup import configure_logging
 from .settings import Settings, without_password
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="clfarm: a distributed OpenCL render farm.")
@@ -415,6 +416,28 @@ def delete(ctx: typer.Context, job: str = typer.Argument(...)):
 
 @app.command()
 @_fail_on_errors
+def logs(
+    ctx: typer.Context,
+    job: str = typer.Argument(...),
+    tile: int | None = typer.Option(None, "--tile", min=0, help="the log of each failed attempt of this tile"),
+):
+    """The job's log (workers' failures and takeovers), or with --tile N what the worker logged on each failed attempt of tile N."""
+    with _client(_settings(ctx)) as client:
+        if tile is None:
+            for line in client.job(job).get("log") or []:
+                out.print(line, markup=False, highlight=False)
+            return
+        attempts = client.tile_log(job, tile)["attempts"]
+        if not attempts:
+            console.print(f"tile {tile} of job {job} has not failed")
+        for a in attempts:
+            out.print(f"== attempt {a['attempt']} on {a['worker']}: {a['error']}", markup=False, highlight=False)
+            for line in a["lines"]:
+                out.print(line, markup=False, highlight=False)
+
+
+@app.command()
+@_fail_on_errors
 def priority(ctx: typer.Context, job: str = typer.Argument(...), value: int = typer.Argument(..., min=0, max=100, help="0-100")):
     """Change a queued or running job's priority: its queued tiles are reordered at once."""
     with _client(_settings(ctx)) as client:
@@ -630,6 +653,7 @@ def up(
 
     os.umask(0o077)  # the data directory, logs and Redis files are the farm's only
     settings = _settings(ctx)
+    configure_logging(settings)  # the launcher's own records (its supervisor); the children configure theirs
     farm = LocalFarm(settings, workers=settings.workers if n_workers is None else n_workers, port=port or settings.port)
     code = 0
     try:
@@ -766,6 +790,7 @@ def _render(
 
     with tempfile.TemporaryDirectory(prefix="clfarm-") as tmp:
         # A private Redis always: a temporary farm must not hand its tiles to another farm's workers.
+        configure_logging(settings)
         farm = LocalFarm(settings, workers=n_workers, data_dir=tmp, redis_url="")
         console.print("starting a temporary local farm (set CLFARM_URL to use a running one)")
         try:

@@ -75,6 +75,7 @@ from .api_client import ApiClient, ApiRefused, GaveUp
 from .assets import AssetSource
 from .bvh_sharing import SharingStats
 from .scene_cache import SceneCache
+from .task_log import TaskLogCapture
 
 if TYPE_CHECKING:
     from .device import Device
@@ -116,6 +117,7 @@ class _InFlight:
     abandoned: threading.Event = field(default_factory=threading.Event)  # its render hung: the worker goes on without it
     grace_until: float = 0.0
     progress: str = ""
+    samples: int = 0  # what the tile renders: pixels x spp (the worker's samples-per-second figure)
     _settled: bool = False
     _lock: threading.Lock = field(default_factory=threading.Lock)
 
@@ -167,10 +169,14 @@ class Worker:
         self.interval = min(1.0, s.lease_seconds / 4)
         self.ring = _Ring()
         logging.getLogger("clfarm").addHandler(self.ring)
+        self.task_log = TaskLogCapture()  # each task's own records, stored with its failure
+        logging.getLogger().addHandler(self.task_log)
         self.tiles_done = 0
         self.tags = parse_tags(s.worker_tags, "worker_tags")
         self.mark: str | None = None  # the operator's control mark: draining, disabled (see service.protocol.worker_control)
         self.hung_recoveries = 0
+        self.samples_rendered = 0
+        self.render_seconds = 0.0
 
     # -- process ----------------------------------------------------------------------
     def install_signals(self) -> None:
@@ -276,6 +282,8 @@ class Worker:
             "bvh_fetched": self.bvh_stats.fetched,
             "tags": ",".join(self.tags),
             "hung_recoveries": self.hung_recoveries,
+            "samples_rendered": self.samples_rendered,
+            "render_seconds": repr(self.render_seconds),
         }
 
     def _lease_loop(self) -> None:
@@ -410,6 +418,10 @@ class Worker:
             scene, assets, self.device, photon_source=photon_source, on_prepare=on_prepare, bvh_share=share, bvh_stats=self.bvh_stats
         )
         log.info("job %s: scene ready in %.2f s", job_id, renderer.prepare_seconds)
+        try:
+            self.queue.observe("scene_prepare_seconds", renderer.prepare_seconds)
+        except redis.RedisError as e:  # a figure lost is no reason to fail the tile
+            log.debug("could not record the scene's preparation time (%s)", e)
         return renderer, tile_grid(scene.film)
 
     def _photon_pass(self, job_id: str, pass_index: int):
@@ -431,6 +443,10 @@ class Worker:
         return photons
 
     def _run_task(self, task: Task) -> None:
+        with self.task_log.task(_log_key(task)):
+            self._run_task_logged(task)
+
+    def _run_task_logged(self, task: Task) -> None:
         from .render import RenderCancelled
 
         cur = _InFlight(task)
@@ -502,6 +518,8 @@ class Worker:
                     outcome["value"] = self._trace_photons(renderer, task, should_stop)
                 else:
                     outcome["value"] = self._render_tile(renderer, grid, task, should_stop, on_pass)
+                    tile = grid[task.tile]
+                    cur.samples = tile.width * tile.height * renderer.scene.integrator.spp
             except BaseException as e:  # handed to the main thread as it was raised
                 outcome["error"] = e
 
@@ -568,6 +586,11 @@ class Worker:
             self._upload_thread = None
 
     def _upload(self, cur: _InFlight, send, seconds: float) -> None:
+        with self.task_log.task(_log_key(cur.task)):
+            self._upload_logged(cur, send, seconds)
+        self.task_log.pop(_log_key(cur.task))  # ended (a failure took its lines already)
+
+    def _upload_logged(self, cur: _InFlight, send, seconds: float) -> None:
         task = cur.task
         try:
             # Once rendered, keep trying through an API outage even while stopping:
@@ -575,6 +598,9 @@ class Worker:
             outcome = send(lambda: not (cur.lost.is_set() or cur.cancelled.is_set()))
             cur.uploaded.set()
             self.tiles_done += 1
+            if task.kind == "tile":
+                self.samples_rendered += cur.samples
+                self.render_seconds += seconds
             log.info("job %s %s: %s (%.2f s)", task.job, task.name, outcome.get("status"), seconds)
         except GaveUp:
             self._give_back(cur)
@@ -605,13 +631,22 @@ class Worker:
         error = f"{type(e).__name__}: {e}"
         log.error("job %s %s failed: %s", task.job, task.name, error)
         lines = list(self.ring.lines)
+        own = self.task_log.pop(_log_key(task))  # what this task logged, and nothing else
         if with_traceback:
-            lines += traceback.format_exc().rstrip().splitlines()[-15:]
+            trace = traceback.format_exc().rstrip().splitlines()
+            lines += trace[-15:]
+            own += trace
         if not isinstance(e, TaskTimeout):
             self.cache.drop(task.job)  # a failed build or a broken renderer is not reused
+
+        def report() -> str:
+            # The attempt's log first: it is there when the failure (and the job's end) is seen.
+            self.queue.store_task_log(task.job, task.kind, task.tile, task.attempt, self.id, error, own)
+            return self.queue.fail(self.id, task, error, lines)
+
         try:
             status = self._redis(
-                lambda: self.queue.fail(self.id, task, error, lines),
+                report,
                 give_up_when_stopping=give_up_when_stopping,
                 patience=None if give_up_when_stopping else self.settings.lease_seconds,
             )
@@ -620,8 +655,15 @@ class Worker:
             log.error("could not record the failure of %s (%s); its lease will hand it on", task.name, e2)
 
 
+def _log_key(task: Task) -> tuple[str, str, int, str]:
+    """One attempt of one task (the fence tells attempts apart)."""
+    return (task.job, task.kind, task.tile, task.fence)
+
+
 def run(settings: Settings | None = None) -> None:
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    from service.logging_setup import configure_logging
+
+    configure_logging(settings or get_settings())
     worker = Worker(settings)
     worker.install_signals()
     worker.run()
