@@ -102,6 +102,7 @@ def _fail_on_errors(fn):
         import httpx
 
         from .client import FarmError
+        from .frame_ranges import FrameRangeError
         from .scene import SceneError
 
         try:
@@ -122,6 +123,9 @@ def _fail_on_errors(fn):
             raise typer.Exit(EXIT_UNREACHABLE) from None
         except FileNotFoundError as e:
             console.print(f"[red]{e}[/]")
+            raise typer.Exit(EXIT_BAD_INPUT) from None
+        except FrameRangeError as e:  # --frames, --frame, an -o pattern
+            console.print(f"[red]{e}[/]", markup=True, highlight=False)
             raise typer.Exit(EXIT_BAD_INPUT) from None
         except ValueError as e:  # a file the scene names does not parse (mesh, texture, volume grid)
             from .scene.meshfile import MeshFileError
@@ -172,16 +176,21 @@ def _submit(
     client_token: str | None,
     allow_outside: bool,
     no_cache: bool = False,
+    frames: str | None = None,
 ) -> dict:
+    from .cli_frames import with_frames
     from .client import apply_overrides, load_scene_file, prepare_scene
 
-    data = apply_overrides(load_scene_file(scene_path), spp)
+    data = with_frames(apply_overrides(load_scene_file(scene_path), spp), frames)
     data = prepare_scene(data, scene_path.parent, client, settings.limits, allow_outside=allow_outside)
     return client.submit(data, priority=priority, client_token=client_token, no_cache=no_cache)
 
 
 def _watch(client, job_id: str, quiet: bool = False) -> dict:
-    """Follow the job's events with a tile progress bar; returns the final job."""
+    """Follow the job's events with a tile progress bar (a sequence's: also frames done / total
+    and the current frame's tiles); returns the final job."""
+    from .cli_frames import FrameBars
+
     with Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -194,6 +203,7 @@ def _watch(client, job_id: str, quiet: bool = False) -> dict:
     ) as bar:
         task = bar.add_task(f"{job_id} queued", total=None, unit="tiles")
         photons = None  # a second bar for the photon pass of a photon job
+        frame_bars = FrameBars(bar, client, job_id)  # a sequence's frames and current frame
 
         def photon_bar(done: int, total: int) -> None:
             nonlocal photons
@@ -202,6 +212,10 @@ def _watch(client, job_id: str, quiet: bool = False) -> dict:
             bar.update(photons, total=total, completed=done)
 
         for kind, data in client.events(job_id):
+            if kind == "snapshot":
+                frame_bars.snapshot(data)
+            else:
+                frame_bars.event(kind, data)
             if kind == "snapshot":
                 bar.update(
                     task,
@@ -259,6 +273,9 @@ def submit(
     wait: bool = typer.Option(False, "--wait", help="watch until the job ends"),
     allow_outside: bool = typer.Option(False, "--allow-outside-files", help=_ALLOW_OUTSIDE_HELP),
     no_cache: bool = typer.Option(False, "--no-cache", help="render again even if you have a done job of this scene"),
+    frames: str | None = typer.Option(
+        None, "--frames", help="render these frames of the scene's animation: A-B[xS], inclusive (e.g. 1-120x2)"
+    ),
     resolution: str | None = _RESOLUTION,
     camera: str | None = _CAMERA,
     integrator: str | None = _INTEGRATOR,
@@ -272,10 +289,12 @@ def submit(
     settings = _settings(ctx)
     with _client(settings) as client:
         if format_of(scene) is not None:
+            if frames is not None:
+                raise typer.BadParameter("--frames applies to a clfarm scene JSON (import the file first: clfarm import)")
             options = options_of(spp, resolution, camera, integrator, defines)
             res = submit_importable(client, scene, options, settings.limits, priority, client_token)
         else:
-            res = _submit(settings, client, scene, priority, spp, client_token, allow_outside, no_cache)
+            res = _submit(settings, client, scene, priority, spp, client_token, allow_outside, no_cache, frames)
         out.print(res["id"])
         if wait:
             raise typer.Exit(_report_end(_watch(client, res["id"])))
@@ -355,15 +374,24 @@ def watch(ctx: typer.Context, job: str = typer.Argument(...)):
 def fetch(
     ctx: typer.Context,
     job: str = typer.Argument(...),
-    output: Path = typer.Option(..., "-o", "--output", help="where to write the EXR"),
-    preview: Path | None = typer.Option(None, "--preview", help="also write the PNG preview here"),
+    output: Path = typer.Option(..., "-o", "--output", help="where to write the EXR; a sequence's: with # for the frame number (out/shot.####.exr)"),
+    preview: Path | None = typer.Option(None, "--preview", help="also write the PNG preview here (a sequence's: with #)"),
+    frame: int | None = typer.Option(None, "--frame", help="only this frame (the scene's frame number)"),
 ):
-    """Download a finished job's EXR."""
+    """Download a finished job's EXR; a sequence's frames, each run of # in -o being the zero-padded frame number."""
+    from .cli_frames import fetch_frames
+    from .frame_ranges import has_pattern
+
     with _client(_settings(ctx)) as client:
-        size = client.fetch_image(job, output)
-        if preview:
-            client.fetch_preview(job, preview)
-        console.print(f"wrote {output} ({size} bytes)")
+        if frame is None and not has_pattern(str(output)) and int(client.job(job, tiles=False).get("frames") or 1) == 1:
+            size = client.fetch_image(job, output)  # a still, as ever
+            if preview:
+                client.fetch_preview(job, preview)
+            console.print(f"wrote {output} ({size} bytes)")
+            return
+        written = fetch_frames(client, job, output, frame, preview)
+        total = sum(size for _, size in written)
+        console.print(f"wrote {len(written)} frame(s): {written[0][0]} .. {written[-1][0]} ({total} bytes)", highlight=False)
 
 
 @app.command()
@@ -376,10 +404,16 @@ def cancel(ctx: typer.Context, job: str = typer.Argument(...)):
 
 @app.command()
 @_fail_on_errors
-def retry(ctx: typer.Context, job: str = typer.Argument(...)):
-    """Requeue the unfinished tiles of a failed or cancelled job."""
+def retry(
+    ctx: typer.Context,
+    job: str = typer.Argument(...),
+    frame: int | None = typer.Option(None, "--frame", help="render this frame of a sequence again (the scene's frame number)"),
+):
+    """Requeue the unfinished tiles of a failed or cancelled job; with --frame, one frame of a sequence
+    (its unfinished tiles, or all of them when it is done)."""
     with _client(_settings(ctx)) as client:
-        out.print(f"{job} {client.retry(job)['state']}")
+        res = client.retry(job) if frame is None else client.retry_frame(job, frame)
+        out.print(f"{job} {res['state']}")
 
 
 @app.command()

@@ -132,6 +132,22 @@ class FarmClient:
     def fetch_preview(self, job_id: str, out: Path) -> int:
         return self.download(f"/v1/jobs/{job_id}/preview.png", out)
 
+    # -- a sequence's frames (a still is a one-frame job) ------------------------------------
+    def frames(self, job_id: str) -> dict:
+        return self._json("GET", f"/v1/jobs/{job_id}/frames")
+
+    def frame(self, job_id: str, frame: int) -> dict:
+        return self._json("GET", f"/v1/jobs/{job_id}/frames/{int(frame)}")
+
+    def fetch_frame(self, job_id: str, frame: int, out: Path) -> int:
+        return self.download(f"/v1/jobs/{job_id}/frames/{int(frame)}/image.exr", out)
+
+    def fetch_frame_preview(self, job_id: str, frame: int, out: Path) -> int:
+        return self.download(f"/v1/jobs/{job_id}/frames/{int(frame)}/preview.png", out)
+
+    def retry_frame(self, job_id: str, frame: int) -> dict:
+        return self._json("POST", f"/v1/jobs/{job_id}/frames/{int(frame)}/retry")
+
     def fetch_photons(self, job_id: str, pass_index: int, out: Path) -> int:
         """A photon job's photon map of one pass (.npy of the photon dtype)."""
         return self.download(f"/v1/jobs/{job_id}/photons/{pass_index}.npy", out)

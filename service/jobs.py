@@ -131,6 +131,12 @@ class Job(BaseModel):
     photon_tasks: list[PhotonTaskInfo] | None = Field(
         default=None, description="photon jobs: passes x photon_tasks tasks, pass-major (task = pass * photon_tasks + chunk)"
     )
+    frames: int = Field(default=1, description="frames the job renders (1: a still); tile task n is tile n % frame_tiles of frame index n // frame_tiles")
+    frame_start: int = Field(default=1, description="the scene frame number of its first frame")
+    frame_step: int = Field(default=1, description="frames between two of its frames (scene frame numbers)")
+    frame_tiles: int = Field(default=0, description="tiles per frame (sequences; 0 for a still, whose tiles are the frame's)")
+    frames_done: int = Field(default=0, description="frames assembled: their image and preview exist (sequences)")
+    bvh_builds: int = Field(default=0, description="BVH builds the workers made for it (one per worker when only the camera or materials move)")
 
     @property
     def progress(self) -> float:
@@ -175,6 +181,7 @@ class WorkerInfo(BaseModel):
     tiles_done: int = Field(default=0, description="tiles it rendered and stored")
     tiles_failed: int = Field(default=0, description="tasks (tiles or photon tasks) that failed on it")
     scenes_built: int = Field(default=0, description="scenes parsed and uploaded (one per job while it stays cached)")
+    bvh_builds: int = Field(default=0, description="BVHs built (a sequence whose geometry does not move: one for all its frames)")
 
 
 class AssetInfo(BaseModel):
@@ -188,3 +195,33 @@ class ErrorBody(BaseModel):
 
     detail: str = Field(description="what went wrong, in one line")
     errors: list[str] = Field(default_factory=list, description="one message per wrong field, each naming it")
+
+
+class FrameState(str, Enum):
+    queued = "queued"
+    rendering = "rendering"
+    assembling = "assembling"
+    done = "done"
+    failed = "failed"
+    cancelled = "cancelled"
+
+
+class FrameInfo(BaseModel):
+    """One frame of a job: its state from its tiles', and where its results are."""
+
+    frame: int = Field(description="the scene's frame number")
+    index: int = Field(description="its position in the job's frames (0-based)")
+    state: FrameState = Field(
+        description="queued (no tile started), rendering, assembling (every tile done), done (image and preview written), "
+        "failed or cancelled (a tile ended so)"
+    )
+    counts: TileCounts = Field(description="its tiles by state")
+    assembled_at: float | None = Field(default=None, description="when its image was written, seconds since the epoch")
+    tiles: list[TileInfo] | None = Field(default=None, description="its tiles, by index within the frame (GET .../frames/{n} only)")
+
+
+class FrameList(BaseModel):
+    job: str = Field(description="the job's id")
+    frames: list[FrameInfo] = Field(description="every frame, in order")
+    done: int = Field(description="frames done")
+    total: int = Field(description="frames in the job")

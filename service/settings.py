@@ -91,6 +91,7 @@ class Settings(BaseSettings):
         "whose kernel cannot be interrupted, exits with code 75 for its supervisor to restart it",
     )
     scene_cache_size: int = Field(default=4, ge=1, description="scenes (with BVHs) a worker keeps resident")
+    frame_padding: int = Field(default=4, ge=1, le=9, description="digits of the frame number in a sequence's file names (NAME.####.exr)")
     worker_id: str | None = Field(default=None, description="consumer name of this worker; default host-pid-random")
     asset_cache_dir: Path = Field(default_factory=lambda: _default_cache_dir() / "assets", description="worker's disk cache of assets")
     backoff_max_seconds: float = Field(default=5.0, gt=0, description="longest wait between retries while Redis or the API is down")

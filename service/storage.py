@@ -9,6 +9,7 @@ Layout under the root::
     jobs/<id>/photons/<p>.npy     pass p's photon map: its chunks concatenated, written once
     jobs/<id>/image.exr           the final frame
     jobs/<id>/preview.png         the tone-mapped preview
+    jobs/<id>/frames/<k>.exr|png  a sequence's frame k (scene frame number) and its preview
     tmp/                          uploads in progress
 
 Every write goes to a temporary file in the same folder and is then renamed
@@ -144,6 +145,13 @@ class Storage:
 
     def preview_path(self, job_id: str) -> Path:
         return self.job_dir(job_id) / "preview.png"
+
+    def frame_image_path(self, job_id: str, frame: int) -> Path:
+        """A sequence's frame (scene frame number ``frame``); served as ``NAME.####.exr``."""
+        return self.job_dir(job_id) / "frames" / f"{int(frame)}.exr"
+
+    def frame_preview_path(self, job_id: str, frame: int) -> Path:
+        return self.job_dir(job_id) / "frames" / f"{int(frame)}.png"
 
     def delete_job(self, job_id: str) -> None:
         shutil.rmtree(self.job_dir(job_id), ignore_errors=True)

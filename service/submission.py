@@ -12,7 +12,8 @@
    with the same render key (scene, assets, renderer version: see
    `service.render_cache`) is the answer: its id, ``cached: true``, and
    nothing is stored or enqueued;
-5. the scene is stored, split into tasks and enqueued, under a lock that
+5. the scene is stored, split into tasks (frames × tiles for a sequence:
+   `service.protocol.frames`) and enqueued, under a lock that
    counts the client's jobs again, so one API process never lets a client past
    its limit; an idempotency key (``client_token``) that names an earlier job
    returns that job (or 409 when the scene or priority differ).
@@ -41,6 +42,7 @@ from . import render_cache
 from .asset_checks import AssetChecks
 from .imaging import denoise
 from .jobs import JobStage, JobState, SubmitResult
+from .protocol.frames import sequence_fields
 from .protocol.queue import Queue, Stage
 from .scene import Scene, SceneError, tile_grid, validate_scene
 from .scene.timeline import scene_at
@@ -110,7 +112,9 @@ class Submission:
         }
         if warnings:
             fields["warnings"] = json.dumps(warnings)
-        stages, n_photon = stages_of(scene, len(tiles), fields)
+        frames = scene.animation.frames() if scene.animation is not None else range(1, 2)
+        fields.update(sequence_fields(frames, len(tiles)))
+        stages, n_photon = stages_of(scene, len(tiles) * len(frames), fields)
         with self._owner_lock:
             self._check_queued_limit(owner)
             jid, created = self.queue.submit(job_id, priority=priority, stages=stages, fields=fields, client_token=client_token)
@@ -126,7 +130,7 @@ class Submission:
             n_existing = existing.photon_counts.total if existing.photon_counts else 0
             result = SubmitResult(id=jid, state=existing.state, tiles=existing.counts.total, photon_tasks=n_existing, created=False)
             return Submitted(result, None)
-        result = SubmitResult(id=jid, state=JobState.queued, tiles=len(tiles), photon_tasks=n_photon, created=True, warnings=warnings)
+        result = SubmitResult(id=jid, state=JobState.queued, tiles=len(tiles) * len(frames), photon_tasks=n_photon, created=True, warnings=warnings)
         return Submitted(result, f"/v1/jobs/{jid}")
 
     def validate(self, body: bytes, may_use: Callable[[str], bool] | None = None) -> Scene:
@@ -154,21 +158,22 @@ class Submission:
         return self._one_frame(scene), warnings
 
     def _one_frame(self, scene: Scene) -> Scene:
-        """A job renders one frame: an animation's only frame becomes its still (tracks applied),
-        and a sequence is refused until the farm renders frames (docs/animation.md)."""
+        """An animation's only frame becomes its still (tracks applied: the job is a still, as
+        ever); a sequence stays animated, and each worker evaluates its frames (docs/animation.md)."""
         anim = scene.animation
         if anim is None or anim.is_still():
             return scene
         if anim.frame_count() > 1:
-            raise Refused(
-                422,
-                "the scene is invalid",
-                [
-                    f"animation: a farm job renders one frame; this scene has {anim.frame_count()} "
-                    f"(frames {anim.start}-{anim.end}); render one with `clfarm render SCENE --frame K`, "
-                    "or set start = end"
-                ],
-            )
+            if scene.integrator.type == "photon":
+                raise Refused(
+                    422,
+                    "the scene is invalid",
+                    [
+                        f"animation: a sequence ({anim.frame_count()} frames) of a photon-mapping scene is not rendered by the farm "
+                        "yet (its photon passes are per job); submit its frames one by one (`clfarm submit --frames K`)"
+                    ],
+                )
+            return scene
         try:
             return scene_at(scene, anim.start, self.settings.limits)
         except SceneError as e:

@@ -35,7 +35,7 @@ def literals(pattern: str, text: str) -> set[str]:
 
 def test_every_script_has_its_file_and_every_file_is_a_script():
     files = {p.stem for p in LUA.glob("*.lua")}
-    assert files == set(SCRIPT_NAMES) | {"prelude"}
+    assert files == set(SCRIPT_NAMES) | set(scripts.PRELUDES)
     assert set(Scripts.__annotations__) == set(SCRIPT_NAMES)
     for name in SCRIPT_NAMES:
         src = scripts.source(name)

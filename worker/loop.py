@@ -12,7 +12,11 @@ job's scene.
   task taken over, stops the render at the next sample pass, so a cancel
   reaches a busy worker within about a second and frees it.
 * Keeps the renderers (parsed scene, BVH, device buffers) of recent jobs in
-  an LRU (`scene_cache`), so each job is prepared once per worker.
+  an LRU (`scene_cache`), so each job is prepared once per worker. A
+  sequence's frames each get a renderer (`frame_renderers`) whose BVH comes
+  from a cache keyed by geometry content, so a camera-only or material-only
+  animation builds one BVH per worker (``bvh_builds`` in the heartbeat and
+  the job).
 * Uploads a finished tile from a background thread while the next one
   renders (one upload in flight), so the device does not wait on HTTP.
 * Redis or the API being down never loses the tile in hand: every call backs
@@ -62,7 +66,8 @@ from service.settings import Settings, get_settings
 
 from .api_client import ApiClient, ApiRefused, GaveUp
 from .assets import AssetSource
-from .scene_cache import SceneCache
+from .frame_renderers import FrameRenderers, is_sequence
+from .scene_cache import GeometryCache, SceneCache
 
 if TYPE_CHECKING:
     from .device import Device
@@ -121,6 +126,7 @@ class Worker:
         self.queue = Queue.from_settings(s, connect(s.redis_url))
         self.api = ApiClient(s.url, s.worker_token or s.token, s.asset_cache_dir, s.backoff_max_seconds)
         self.cache: SceneCache = SceneCache(s.scene_cache_size)
+        self.geometry: GeometryCache = GeometryCache(2)  # sequences' BVHs by geometry content
         self.stopping = threading.Event()
         self.current: _InFlight | None = None  # being rendered
         self.waiting: _InFlight | None = None  # rendered, waiting for the previous upload to finish
@@ -131,6 +137,7 @@ class Worker:
         self.ring = _Ring()
         logging.getLogger("clfarm").addHandler(self.ring)
         self.tiles_done = 0
+        self._still_bvh_builds = 0
 
     # -- process ----------------------------------------------------------------------
     def install_signals(self) -> None:
@@ -220,6 +227,7 @@ class Worker:
             "tile": cur.task.tile if cur and cur.task.kind == "tile" else "",
             "photon_task": cur.task.tile if cur and cur.task.kind == "photon" else "",
             "scenes_built": self.cache.builds,
+            "bvh_builds": self.geometry.builds + self._still_bvh_builds,
         }
 
     def _lease_loop(self) -> None:
@@ -306,10 +314,23 @@ class Worker:
 
         scene = validate_scene(self.api.scene_json(job_id, keep_trying), self.settings.limits)
         assets = AssetSource(fetch=lambda sha: self.api.asset(sha, keep_trying))
+        if is_sequence(scene):  # each frame's renderer is made when its first tile comes
+            assert self.device is not None
+            frames = FrameRenderers(job_id, scene, assets, self.device, self.geometry, self.settings.limits)
+            return frames, frames.grid
         photon_source = (lambda p: self._photon_pass(job_id, p)) if scene.integrator.type == "photon" else None
         renderer = SceneRenderer(scene, assets, self.device, photon_source=photon_source)
         log.info("job %s: scene ready in %.2f s", job_id, renderer.prepare_seconds)
+        self._still_bvh_builds += 1
+        self._count_bvh_build(job_id)
         return renderer, tile_grid(scene.film)
+
+    def _count_bvh_build(self, job_id: str) -> None:
+        """The job's ``bvh_builds`` (a statistic: not worth waiting for Redis over)."""
+        try:
+            self.queue.count_bvh_build(job_id)
+        except redis.RedisError as e:
+            log.debug("could not count a BVH build of job %s (%s)", job_id, e)
 
     def _photon_pass(self, job_id: str, pass_index: int):
         """A pass's photon map, fetched from the API (the renderer loads it once per job)."""
@@ -346,6 +367,8 @@ class Worker:
         try:
             try:
                 renderer, grid = self.cache.get(task.job, lambda: self._build(task.job, keep_trying))
+                if isinstance(renderer, FrameRenderers):
+                    renderer = self._frame_renderer(renderer, task)
                 if task.kind == "photon":
                     send, seconds = self._trace_photons(renderer, task, should_stop)
                 else:
@@ -379,9 +402,19 @@ class Worker:
         self._upload_thread = threading.Thread(target=self._upload, args=(cur, send, seconds), name="upload", daemon=True)
         self._upload_thread.start()
 
+    def _frame_renderer(self, frames: FrameRenderers, task: Task):
+        """The renderer of the frame a sequence's tile task belongs to (its BVH counted when built)."""
+        frame, _ = frames.frame_of(task.tile)
+        before = self.geometry.builds
+        renderer = frames.renderer(frame)
+        if self.geometry.builds > before:
+            self._count_bvh_build(task.job)
+        return renderer
+
     def _render_tile(self, renderer, grid, task: Task, should_stop, on_pass):
         film = renderer.scene.film
-        result = renderer.render_tile(grid[task.tile], should_stop=should_stop, on_pass=on_pass)
+        # A sequence's task n is tile n % len(grid) of its frame (a still's n is below len(grid)).
+        result = renderer.render_tile(grid[task.tile % len(grid)], should_stop=should_stop, on_pass=on_pass)
 
         def send(keep_trying):
             exr = result.to_exr_bytes(film.width, film.height)

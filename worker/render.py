@@ -46,6 +46,7 @@ from .film import SampleBuffers, TileFilm
 from .geometry import GeometryBuffers
 from .integrators import make_integrator
 from .scene_compile import compile_scene
+from .scene_cache import GeometryCache, geometry_key
 from .scene_device import SceneBuffers
 
 MIN_PASS_ITEMS = 32768
@@ -65,7 +66,10 @@ class SceneRenderer:
         device: Device | None = None,
         samples_per_pass: int | None = None,
         photon_source: Callable[[int], np.ndarray] | None = None,
+        geometry_cache: GeometryCache | None = None,
     ):
+        """``geometry_cache``: where a BVH of the same geometry content is taken from (a
+        sequence's frames); ``bvh_built`` says whether this renderer built one."""
         t0 = time.perf_counter()
         self.scene = scene
         self.assets = assets
@@ -75,12 +79,21 @@ class SceneRenderer:
         cs = self.compiled
         # The BVH builds (in C, without the GIL, on its own threads) while this thread
         # uploads the scene buffers, which need only the compiled scene.
-        with ThreadPoolExecutor(1, thread_name_prefix="clfarm-bvh") as pool:
-            build = pool.submit(GeometryBuffers.build, cs.triangles, cs.spheres, parallelograms=cs.parallelograms)
+        key = geometry_key(cs.triangles, cs.spheres, cs.parallelograms) if geometry_cache is not None else ""
+        cached = geometry_cache.lookup(key) if geometry_cache is not None else None
+        self.bvh_built = cached is None
+        if cached is not None:
             self.scene_buffers = SceneBuffers(self.device, cs)
-            self.geometry = build.result()
-        self.device_geometry = self.geometry.upload(self.device)
-        self.geometry.drop_host_buffers()  # the device (host memory, on PoCL) has them now
+            self.geometry, self.device_geometry = cached
+        else:
+            with ThreadPoolExecutor(1, thread_name_prefix="clfarm-bvh") as pool:
+                build = pool.submit(GeometryBuffers.build, cs.triangles, cs.spheres, parallelograms=cs.parallelograms)
+                self.scene_buffers = SceneBuffers(self.device, cs)
+                self.geometry = build.result()
+            self.device_geometry = self.geometry.upload(self.device)
+            self.geometry.drop_host_buffers()  # the device (host memory, on PoCL) has them now
+            if geometry_cache is not None:
+                geometry_cache.put(key, (self.geometry, self.device_geometry))
         self.max_tile = scene.film.tile_size
         # PoCL spends ~0.7 ms per enqueue: passes get at least MIN_PASS_ITEMS samples
         # (32 spp for a 32x32 tile, ~12 ms of the path tracer on one core here), which

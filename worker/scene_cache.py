@@ -4,6 +4,10 @@ Building a renderer parses the meshes, builds the BVH and uploads the
 buffers; it happens once per job per worker, and consecutive tiles of a job
 reuse it. A job evicted (more than ``capacity`` jobs since) is rebuilt if it
 comes back.
+
+A sequence's frames are scenes of their own (``scene_at(scene, k)``), but
+their geometry is keyed by its content (`geometry_key`, `GeometryCache`), not
+by the frame: only a frame whose geometry moved builds a BVH.
 """
 
 from __future__ import annotations
@@ -34,6 +38,51 @@ class SceneCache(Generic[R]):
 
     def drop(self, job_id: str) -> None:
         self._items.pop(job_id, None)
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+
+def geometry_key(triangles, spheres, parallelograms) -> str:
+    """The content address of a scene's world-space geometry: what its BVH is built from.
+
+    A frame whose camera, lights or materials moved has the same key as the
+    frame before it, so its BVH (and the uploaded copy) is reused; a frame
+    whose geometry moved has another, and is built."""
+    import hashlib
+
+    import numpy as np
+
+    h = hashlib.sha256()
+    for a in (triangles, spheres, parallelograms):
+        a = np.ascontiguousarray(a if a is not None else np.zeros(0, np.float32))
+        h.update(f"{a.dtype.str}{a.shape};".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+class GeometryCache(Generic[R]):
+    """Prepared geometry (a BVH and its device buffers) by `geometry_key`, least recently used first out.
+
+    ``builds`` counts the BVHs built: a camera-only or material-only sequence
+    builds one per worker, whatever its number of frames."""
+
+    def __init__(self, capacity: int = 2):
+        self.capacity = max(1, capacity)
+        self._items: OrderedDict[str, R] = OrderedDict()
+        self.builds = 0
+
+    def lookup(self, key: str) -> R | None:
+        item = self._items.get(key)
+        if item is not None:
+            self._items.move_to_end(key)
+        return item
+
+    def put(self, key: str, item: R) -> None:
+        self.builds += 1
+        self._items[key] = item
+        while len(self._items) > self.capacity:
+            self._items.popitem(last=False)
 
     def __len__(self) -> int:
         return len(self._items)

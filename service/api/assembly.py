@@ -34,12 +34,13 @@ from ..protocol.tile_result import TileResult
 from ..scene import Scene, tile_grid, validate_scene
 from ..settings import Settings
 from ..storage import Storage
+from .frame_assembly import FrameAssembly, accumulator_key
 from .redaction import Redactor
 
 log = logging.getLogger("clfarm.api.assembly")
 
 
-class Assembler:
+class Assembler(FrameAssembly):
     def __init__(self, queue: Queue, storage: Storage, settings: Settings, previews: int = 8):
         self.queue = queue
         self.storage = storage
@@ -110,6 +111,9 @@ class Assembler:
         job = self.queue.get_job(job_id, tiles=False)
         if scene is None or job is None:
             return
+        if job.frames > 1:
+            self.finalize_sequence(job_id, scene, job)
+            return
         missing = []
         with self._preview_lock:
             # Tiles uploaded to this API are in the accumulator already; after a restart
@@ -162,7 +166,7 @@ class Assembler:
             return png_bytes(acc.image())
 
     def _accumulator(self, job_id: str, scene: Scene) -> FilmAccumulator:
-        """The job's in-memory film (LRU over jobs); the caller holds the preview lock."""
+        """The job's in-memory film (LRU over jobs; a sequence's frames by `accumulator_key`); the caller holds the preview lock."""
         with self._lock:
             acc = self._previews.pop(job_id, None) or FilmAccumulator(scene.film)
             self._previews[job_id] = acc
@@ -170,13 +174,15 @@ class Assembler:
                 self._previews.popitem(last=False)
         return acc
 
-    def add_tile(self, job_id: str, result: TileResult) -> None:
+    def add_tile(self, job_id: str, result: TileResult, frame_index: int | None = None) -> None:
         """A tile just stored and completed: into the job's film now, so that assembly
-        at the end only divides and writes (and live previews need not re-read it)."""
+        at the end only divides and writes (and live previews need not re-read it);
+        a sequence's tile into its frame's film (``frame_index``)."""
         scene = self.scene(job_id)
         if scene is not None:
+            key = job_id if frame_index is None else accumulator_key(job_id, frame_index)
             with self._preview_lock:
-                self._accumulator(job_id, scene).add(result)
+                self._accumulator(key, scene).add(result)
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=False)

@@ -14,6 +14,7 @@ Where each concern lives (``service/protocol/``)::
     worker_registration.py  heartbeats, the worker list, the queue's own clock (outages)
     accounting.py           per-client counts, per-user job index, asset owners, session key
     stats.py                the figures of ``/metrics``
+    frames.py               a sequence's frames: frames × tiles as tile tasks, per-frame assembly
     render_cache_index.py   a user's done job by its render key (service.render_cache)
     service/events.py       `AsyncEvents`: a job's event stream read for SSE
 
@@ -66,6 +67,7 @@ import redis
 from ..jobs import Job, JobList, JobState, TileState
 from .accounting import Accounting
 from .connection import MAX_BLOCK_SECONDS, SOCKET_TIMEOUT, QueueUnavailable, connect
+from .frames import Frames
 from .keys import GROUP
 from .records import job_from
 from .render_cache_index import RenderCacheIndex
@@ -101,7 +103,7 @@ def _finite_seconds(name: str, value: Any) -> float:
     return v
 
 
-class Queue(Accounting, WorkerRegistration, QueueStats, RenderCacheIndex):
+class Queue(Accounting, WorkerRegistration, QueueStats, RenderCacheIndex, Frames):
     """The farm's Redis protocol. Thread-safe (redis-py pools connections)."""
 
     def __init__(

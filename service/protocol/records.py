@@ -81,6 +81,12 @@ def job_from(h: dict, log: list[str], blocklist: list[str], tiles_hash: dict | N
         warnings=json.loads(h.get("warnings") or "[]"),
         tiles=tiles,
         photon_tasks=photon_tasks,
+        frames=int(h.get("frames") or 1),
+        frame_start=int(h.get("frame_start") or 1),
+        frame_step=int(h.get("frame_step") or 1),
+        frame_tiles=int(h.get("frame_tiles") or 0),
+        frames_done=int(h.get("frames_done") or 0),
+        bvh_builds=int(h.get("bvh_builds") or 0),
     )
 
 
@@ -102,4 +108,5 @@ def worker_from(wid: str, score: float, h: dict, now: float, lease_ms: int) -> W
         tiles_done=int(h.get("tiles_done", 0)),
         tiles_failed=int(h.get("tiles_failed", 0)),
         scenes_built=int(h.get("scenes_built", 0)),
+        bvh_builds=int(h.get("bvh_builds", 0)),
     )

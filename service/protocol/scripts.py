@@ -2,7 +2,7 @@
 
 Every change to the queue's state is one of these scripts, so that it is atomic
 and reports itself (an event on the job's stream) in the same step. Every script
-gets the key prefix as ``ARGV[1]``; the prelude binds it (``P``), reads the Redis
+gets the key prefix as ``ARGV[1]``; the prelude (then ``lua/frame_helpers.lua``, a sequence's frames) binds it (``P``), reads the Redis
 clock once (``NOW``, ms) and defines the helpers the scripts share (key names,
 state changes, enqueueing, the queue's heartbeat ``touch``).
 
@@ -23,6 +23,9 @@ from importlib import resources
 
 from redis.commands.core import Script
 
+PRELUDES = ("prelude", "frame_helpers")
+"""The files every script starts with, in order (the shared helpers; a sequence's frames)."""
+
 SCRIPT_NAMES = (
     "submit",
     "claim",
@@ -42,6 +45,8 @@ SCRIPT_NAMES = (
     "owned_count",
     "own",
     "index_owners",
+    "frame_done",
+    "retry_frame",
 )
 
 
@@ -55,7 +60,7 @@ def source(name: str) -> str:
     """The full source of script ``name``: the prelude, then its own file."""
     if name not in SCRIPT_NAMES:
         raise ValueError(f"unknown script {name!r}")
-    return lua_file("prelude") + "\n" + lua_file(name)
+    return "\n".join([*(lua_file(p) for p in PRELUDES), lua_file(name)])
 
 
 class Scripts:
@@ -79,6 +84,8 @@ class Scripts:
     owned_count: Script
     own: Script
     index_owners: Script
+    frame_done: Script
+    retry_frame: Script
 
     def __init__(self, client):
         for name in SCRIPT_NAMES:

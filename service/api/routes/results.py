@@ -22,6 +22,7 @@ from ...scene.tiles import splat_region
 from ...users import User
 from ..deps import ApiError, Farm, current_user, error_responses, get_farm, require_client, require_worker
 from ..uploads import fence_is_current, fence_query, read_body
+from .frames import sequence_preview
 from .jobs import JobPath, _job_or_404
 
 router = APIRouter(prefix="/v1/jobs", tags=["results"])
@@ -31,7 +32,10 @@ EXR = {"content": {"image/x-exr": {"schema": {"type": "string", "format": "binar
 
 
 class UploadOutcome(BaseModel):
-    status: str = Field(description="ok: stored; finalize: stored, the last one (the job assembles); duplicate: stored before, ignored")
+    status: str = Field(
+        description="ok: stored; frame: stored, the last of its frame (the frame assembles); finalize: stored, the last one "
+        "(the job assembles); duplicate: stored before, ignored"
+    )
     done: int = Field(description="tasks of this kind done in the job (0 for a duplicate)")
     total: int = Field(description="tasks of this kind in the job (0 for a duplicate)")
 
@@ -44,6 +48,8 @@ class UploadOutcome(BaseModel):
 )
 def get_image(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)):
     job = _job_or_404(farm, job_id, tiles=False, user=user)
+    if job.frames > 1:
+        raise ApiError(409, f"job {job_id} is a sequence of {job.frames} frames: GET /v1/jobs/{job_id}/frames/{{n}}/image.exr")
     path = farm.storage.image_path(job_id)
     if job.state != JobState.done or not path.is_file():
         raise ApiError(409, f"job {job_id} is {job.state.value}; the image exists once it is done")
@@ -57,6 +63,8 @@ def get_image(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User 
 )
 def get_preview(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)) -> Response:
     job = _job_or_404(farm, job_id, tiles=False, user=user)
+    if job.frames > 1:
+        return sequence_preview(farm, job)
     stored = farm.storage.preview_path(job_id)
     if job.state == JobState.done and stored.is_file():
         return FileResponse(stored, media_type="image/png")
@@ -109,7 +117,7 @@ def _store_tile(farm: Farm, job_id: str, tile: int, fence: str, worker: str, dat
     scene, grid = farm.assembler.scene(job_id), farm.assembler.tiles(job_id)
     if scene is None or grid is None:
         raise ApiError(410, f"job {job_id} was deleted")
-    expected = grid[tile]
+    expected = grid[tile % len(grid)]  # a sequence's task n is tile n % frame_tiles of its frame
     try:
         result = TileResult.from_exr_bytes(data)
     except (ValueError, OSError) as e:
@@ -124,7 +132,10 @@ def _store_tile(farm: Farm, job_id: str, tile: int, fence: str, worker: str, dat
         raise ApiError(409, f"fence: {fence} is stale (tile {tile} was taken over)")
     if status == "gone":
         raise ApiError(410, f"job {job_id} is no longer rendering (cancelled, failed or deleted)")
-    farm.assembler.add_tile(job_id, result)
+    sequence = scene.animation is not None and scene.animation.frame_count() > 1
+    farm.assembler.add_tile(job_id, result, tile // len(grid) if sequence else None)
+    if status == "frame":
+        farm.assembler.assemble_frame_soon(job_id, tile // len(grid))
     if status == "finalize":
         farm.assembler.finalize_soon(job_id)
     return UploadOutcome(status=status, done=done, total=total)

@@ -36,12 +36,15 @@ end
 local done, total = tonumber(redis.call('HGET', jk, cfield(kind, 'done'))), total_of(jid, kind)
 emit(jid, kind, ev(kind, n, {state = 'done', worker = worker, seconds = seconds, done = done, total = total}))
 prerequisite_done(jid, kind)
+-- A sequence (service/protocol/frames.py): the completion that makes a frame's last tile done says so, once.
+local frame_status = frame_completed(jid, kind, tonumber(n))
 local finished = true
 for _, k in ipairs(KINDS) do
   if tonumber(redis.call('HGET', jk, cfield(k, 'done')) or '0') < total_of(jid, k) then finished = false end
 end
+if not finished then frame_resume(jid) end
 if finished and redis.call('SET', jk .. ':finalize', 'assembling', 'NX', 'PX', ttl) then
   set_state(jid, 'assembling')
   return {'finalize', tostring(done), tostring(total)}
 end
-return {'ok', tostring(done), tostring(total)}
+return {frame_status or 'ok', tostring(done), tostring(total)}

@@ -14,5 +14,5 @@ redis.call('ZREM', P .. ':jobs', jid)
 redis.call('ZREM', P .. ':jobs:owner:' .. owner_of(redis.call('HGET', jk, 'owner')), jid)
 redis.call('ZREM', P .. ':jobs:' .. state, jid)
 redis.call('DEL', jk, tkey(jid, 'tile'), tkey(jid, 'photon'), jk .. ':events', jk .. ':log',
-  jk .. ':workerfails', jk .. ':blocklist', jk .. ':finalize')
+  jk .. ':workerfails', jk .. ':blocklist', jk .. ':finalize', jk .. ':frames')
 return 'ok'

@@ -1,0 +1,128 @@
+"""A sequence's frames assembled one by one, as soon as each frame's tiles are done.
+
+The queue answers ``frame`` to the upload that completes a frame's last tile
+(`service.protocol.frames`); that API instance assembles the frame in its
+assembly thread: the frame's tiles (task ``index * frame_tiles + tile``) are
+added in grid order, as for a still, and the image is written as
+``frames/<k>.exr`` with its preview ``frames/<k>.png`` (k the scene frame
+number), with the metadata of ``scene_at(scene, k)``. Then `frame_done`
+records it and the ``frame`` event says ``done``.
+
+The job's single finalize (every tile done) assembles every frame not
+recorded yet — one whose assembler died, one whose tile file was lost (those
+tiles go back to the queue, as a still's do) — and only then ends the job:
+whatever happened to one API, the job ends with every frame written.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import TYPE_CHECKING
+
+from .. import __version__, render_cache
+from ..imaging.exr import write_frame
+from ..imaging.preview import png_bytes, write_png
+from ..jobs import Job
+from ..protocol.tile_result import TileResult
+from ..scene import Scene, tile_grid
+from ..scene.timeline import scene_at
+from ..atomicfile import private_dir
+
+if TYPE_CHECKING:
+    from .assembly import Assembler
+
+log = logging.getLogger("clfarm.api.assembly")
+
+
+def accumulator_key(job_id: str, index: int) -> str:
+    """The preview LRU's key of a sequence's frame (a still's is its job id)."""
+    return f"{job_id}/{index}"
+
+
+class FrameAssembly:
+    """The per-frame half of `Assembler` (mixed in)."""
+
+    def frame_tiles(self: Assembler, job_id: str) -> int:
+        grid = self.tiles(job_id)
+        return len(grid) if grid else 0
+
+    def assemble_frame_soon(self: Assembler, job_id: str, index: int) -> None:
+        self._pool.submit(self._assemble_frame_logged, job_id, index)
+
+    def _assemble_frame_logged(self: Assembler, job_id: str, index: int) -> None:
+        try:
+            job = self.queue.get_job(job_id, tiles=False)
+            if job is not None:
+                missing = self.assemble_frame(job_id, job, index)
+                if missing:  # the job's finalize sends them back to the queue
+                    log.warning("job %s frame index %d: tile results %s are missing; the finalize renders them again", job_id, index, missing)
+        except Exception:  # the job's finalize assembles it again, and fails the job if it fails again
+            log.exception("assembling frame index %d of job %s failed", index, job_id)
+
+    def assemble_frame(self: Assembler, job_id: str, job: Job, index: int) -> list[int]:
+        """Write frame ``index``'s image and preview and record it; the tile tasks whose results are missing."""
+        scene = self.scene(job_id)
+        if scene is None:
+            return []
+        grid = tile_grid(scene.film)
+        first = index * len(grid)
+        missing = []
+        with self._preview_lock:
+            acc = self._accumulator(accumulator_key(job_id, index), scene)
+            for tile in grid:
+                if tile.index in acc.tiles_added:
+                    continue
+                path = self.storage.tile_path(job_id, first + tile.index)
+                if not path.is_file():
+                    missing.append(first + tile.index)
+                    continue
+                acc.add(TileResult.read_exr(path))
+            if missing:
+                return missing
+            image = acc.image()
+        frame = job.frame_start + index * job.frame_step
+        started = job.running_at or job.created_at
+        seconds = max(0.0, self.queue.now() - started)
+        private_dir(self.storage.frame_image_path(job_id, frame).parent)
+        write_frame(self.storage.frame_image_path(job_id, frame), image, self._frame_scene(scene, frame), seconds, __version__)
+        write_png(self.storage.frame_preview_path(job_id, frame), image)
+        self.queue.frame_done(job_id, index)
+        with self._lock:
+            self._previews.pop(accumulator_key(job_id, index), None)
+        return []
+
+    def _frame_scene(self: Assembler, scene: Scene, frame: int) -> Scene:
+        return scene_at(scene, frame, self.settings.limits)
+
+    def finalize_sequence(self: Assembler, job_id: str, scene: Scene, job: Job) -> None:
+        """Every tile is done: write the frames not written yet, then end the job."""
+        marks = self.queue.frame_marks(job_id)
+        missing: list[int] = []
+        for index in range(job.frames):
+            frame = job.frame_start + index * job.frame_step
+            if f"a:{index}" in marks and self.storage.frame_image_path(job_id, frame).is_file():
+                continue
+            missing += self.assemble_frame(job_id, job, index)
+            self.queue.extend_assembly(job_id)
+        if missing:
+            log.warning("job %s: tile results %s are missing from storage; rendering them again", job_id, missing)
+            self.queue.reopen_tiles(job_id, missing)
+            return
+        started = job.running_at or job.created_at
+        if self.queue.finish_assembly(job_id, max(0.0, self.queue.now() - started)):
+            render_cache.remember(self.queue, scene, job)
+
+    def frame_preview_png(self: Assembler, job_id: str, job: Job, index: int) -> bytes | None:
+        """The live preview of frame ``index``: its tiles done so far."""
+        scene = self.scene(job_id)
+        if scene is None:
+            return None
+        ft = len(tile_grid(scene.film))
+        tasks = list(range(index * ft, index * ft + ft))
+        with self._preview_lock:
+            acc = self._accumulator(accumulator_key(job_id, index), scene)
+            for n, state in zip(tasks, self.queue.task_states(job_id, "tile", tasks)):
+                path = self.storage.tile_path(job_id, n)
+                if state == "done" and (n - index * ft) not in acc.tiles_added and path.is_file():
+                    acc.add(TileResult.read_exr(path))
+            return png_bytes(acc.image())

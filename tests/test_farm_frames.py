@@ -1,0 +1,138 @@
+"""A sequence through the farm: frames × tiles, each frame equal to the in-process still of scene_at(k).
+
+Small on purpose: 32x24 or 16x16 films, 1-2 spp, a few frames (issue 14, "The farm").
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import httpx
+import numpy as np
+import pytest
+from farm_fixtures import exr_channels, farm_factory, render_in_process, shared_farm, tiny_scene  # noqa: F401
+
+from service.frame_ranges import FrameRange, FrameRangeError, apply_range, frame_name, parse_range, sequence_pattern
+from service.scene.frame_document import frame_document
+
+
+def camera_sequence(width: int = 32, height: int = 24, tile: int = 16, spp: int = 2, frames: int = 3) -> dict:
+    """tiny_scene with its camera and a material animated (the geometry stays put)."""
+    scene = tiny_scene(width=width, height=height, tile=tile, spp=spp, seed=11, name="seq")
+    scene["animation"] = {
+        "start": 1,
+        "end": frames,
+        "tracks": [
+            {"target": "camera.eye", "keys": [{"frame": 1, "value": [0, 1, 4]}, {"frame": max(2, frames), "value": [1.5, 1.2, 3.5]}]},
+            {"target": "materials.red.reflectance", "keys": [{"frame": 1, "value": [0.7, 0.3, 0.2]}, {"frame": max(2, frames), "value": [0.2, 0.3, 0.7]}]},
+        ],
+    }
+    return scene
+
+
+def frame_rgba(path) -> np.ndarray:
+    ch = exr_channels(path)
+    return np.stack([ch["R"], ch["G"], ch["B"], ch["A"]], axis=-1)
+
+
+def assert_frame_is_the_still(path, scene: dict, k: int) -> None:
+    """The farm's frame k equals the in-process still render of scene_at(k) (up to float summation order)."""
+    still = render_in_process(frame_document(scene, k))
+    rgba = frame_rgba(path)
+    assert float(still.rgba[..., :3].mean()) > 0.01, "a black reference proves nothing"
+    np.testing.assert_allclose(rgba, still.rgba, rtol=1e-5, atol=1e-6, err_msg=f"frame {k}")
+    np.testing.assert_allclose(exr_channels(path)["Z"], still.depth, rtol=1e-5, atol=1e-6)
+
+
+# -- frame ranges and patterns (no farm) ---------------------------------------------------------------
+def test_frame_ranges_parse_and_errors_name_the_option():
+    assert parse_range("1-120x2") == FrameRange(1, 120, 2) and list(parse_range("1-9x4").frames()) == [1, 5, 9]
+    assert parse_range("7") == FrameRange(7, 7, 1) and parse_range("-5--1") == FrameRange(-5, -1, 1)
+    for bad, words in (("abc", "not a frame range"), ("5-3", "ends (at 3) before it starts (at 5)"), ("1-9x0", "step 0"), ("", "not a frame")):
+        with pytest.raises(FrameRangeError, match="--frames") as e:
+            parse_range(bad)
+        assert words in str(e.value)
+    scene = camera_sequence(frames=10)
+    narrowed = apply_range(scene, parse_range("2-9x3"))
+    assert (narrowed["animation"]["start"], narrowed["animation"]["end"], narrowed["animation"]["step"]) == (2, 8, 3)
+    assert scene["animation"]["end"] == 10, "the caller's document is not changed"
+    with pytest.raises(FrameRangeError, match=r"--frames: 5-12 is outside the scene's animation frames 1-10"):
+        apply_range(scene, parse_range("5-12"))
+    with pytest.raises(FrameRangeError, match="no animation block"):
+        apply_range(tiny_scene(), parse_range("1-3"))
+    assert frame_name("out/shot.####.exr", 7) == "out/shot.0007.exr" and frame_name("a#b##", 3) == "a3b03"
+    assert frame_name("s.###.exr", -7) == "s.-07.exr" and frame_name("s.#.exr", 1234) == "s.1234.exr"
+    assert sequence_pattern("out/shot.exr") == "out/shot.####.exr"
+
+
+def test_camera_only_frames_reuse_the_bvh_and_moving_geometry_rebuilds_it():
+    """The worker's per-frame renderers take the BVH from a cache keyed by geometry content."""
+    from service.scene import DEFAULT_LIMITS, validate_scene
+    from worker.assets import AssetSource
+    from worker.device import default_device
+    from worker.frame_renderers import FrameRenderers
+    from worker.scene_cache import GeometryCache
+
+    device = default_device()
+    cache: GeometryCache = GeometryCache(2)
+    frames = FrameRenderers("job", validate_scene(camera_sequence(frames=4)), AssetSource(), device, cache, DEFAULT_LIMITS)
+    built = [frames.renderer(k).bvh_built for k in frames.frames]
+    assert built == [True, False, False, False] and cache.builds == 1
+    moving = camera_sequence(frames=3)
+    moving["animation"]["tracks"].append(
+        {"target": "shapes[0].transform", "keys": [{"frame": 1, "value": {"translate": [0, 0, 0]}}, {"frame": 3, "value": {"translate": [0.4, 0, 0]}}]}
+    )
+    frames = FrameRenderers("job2", validate_scene(moving), AssetSource(), device, cache, DEFAULT_LIMITS)
+    # Frame 1 has the sphere where the first scene had it: the same content, so that BVH is reused.
+    assert [frames.renderer(k).bvh_built for k in frames.frames] == [False, True, True] and cache.builds == 3
+
+
+# -- through the farm -----------------------------------------------------------------------------------
+def test_a_sequence_through_the_farm_equals_the_in_process_stills_frame_by_frame(shared_farm, tmp_path):
+    scene = camera_sequence(frames=3)
+    c = shared_farm.client
+    res = c.submit(scene)
+    assert res["created"] and res["tiles"] == 3 * 4
+    job = shared_farm.wait_job(res["id"])
+    assert job["state"] == "done", job
+    assert (job["frames"], job["frame_start"], job["frame_step"], job["frame_tiles"], job["frames_done"]) == (3, 1, 1, 4, 3)
+    assert 1 <= job["bvh_builds"] <= 2, "camera and material only: one BVH per worker, not one per frame"
+    listing = c.frames(res["id"])
+    assert listing["done"] == listing["total"] == 3 and [f["frame"] for f in listing["frames"]] == [1, 2, 3]
+    assert all(f["state"] == "done" and f["counts"]["done"] == 4 for f in listing["frames"])
+    one = c.frame(res["id"], 2)
+    assert [t["index"] for t in one["tiles"]] == [0, 1, 2, 3] and all(t["state"] == "done" and t["worker"] for t in one["tiles"])
+    for k in (1, 2, 3):
+        out = tmp_path / f"f{k}.exr"
+        c.fetch_frame(res["id"], k, out)
+        assert_frame_is_the_still(out, scene, k)
+    first, last = frame_rgba(tmp_path / "f1.exr"), frame_rgba(tmp_path / "f3.exr")
+    assert not np.array_equal(first, last), "the camera moved"
+    # The frames' own routes: a preview per frame, NAME.####.exr, clear errors.
+    http = c.http
+    png = http.get(f"/v1/jobs/{res['id']}/frames/2/preview.png")
+    assert png.status_code == 200 and png.content.startswith(b"\x89PNG")
+    r = http.get(f"/v1/jobs/{res['id']}/frames/3/image.exr")
+    assert r.status_code == 200 and 'filename="seq.0003.exr"' in r.headers["content-disposition"]
+    r = http.get(f"/v1/jobs/{res['id']}/frames/9")
+    assert r.status_code == 404 and "frame: 9 is not a frame of job" in r.json()["detail"] and "frames 1-3" in r.json()["detail"]
+    r = http.get(f"/v1/jobs/{res['id']}/image.exr")
+    assert r.status_code == 409 and "/frames/{n}/image.exr" in r.json()["detail"]
+    # Events per frame: each frame went assembling -> done.
+    events = [(d["frame"], d["state"]) for k, d in c.events(res["id"], after="0-0") if k == "frame"]
+    assert sorted(f for f, s in events if s == "done") == [1, 2, 3], events
+    for k in (1, 2, 3):
+        assert events.index((k, "assembling")) < events.index((k, "done")), events
+
+
+def test_a_still_is_a_one_frame_job_with_a_frame_route(shared_farm, tmp_path):
+    c = shared_farm.client
+    jid = c.submit(tiny_scene(width=32, height=16, spp=2, seed=21))["id"]
+    job = shared_farm.wait_job(jid)
+    assert job["state"] == "done" and job["frames"] == 1 and job["frame_tiles"] == 0
+    assert c.frames(jid)["frames"][0]["state"] == "done"
+    c.fetch_frame(jid, 1, tmp_path / "one.exr")
+    c.fetch_image(jid, tmp_path / "job.exr")
+    assert (tmp_path / "one.exr").read_bytes() == (tmp_path / "job.exr").read_bytes()
