@@ -136,3 +136,93 @@ def test_a_still_is_a_one_frame_job_with_a_frame_route(shared_farm, tmp_path):
     c.fetch_frame(jid, 1, tmp_path / "one.exr")
     c.fetch_image(jid, tmp_path / "job.exr")
     assert (tmp_path / "one.exr").read_bytes() == (tmp_path / "job.exr").read_bytes()
+
+
+def flythrough(width: int = 16, height: int = 16, tile: int = 8, spp: int = 2) -> dict:
+    """examples/animation/flythrough.json (24 frames of camera keys through the Cornell box), tiny."""
+    import json
+
+    from farm_fixtures import REPO
+
+    scene = json.loads((REPO / "examples" / "animation" / "flythrough.json").read_text())
+    scene["film"].update(width=width, height=height, tile_size=tile)
+    scene["integrator"].update(spp=spp, max_depth=4)
+    return scene
+
+
+def test_a_24_frame_flythrough_survives_a_kill_9_of_a_worker_mid_sequence(farm_factory, tmp_path):
+    scene = flythrough()
+    farm = farm_factory(workers=1, lease=1.5)
+    victim = farm.wait_workers(1)[0]["id"]
+    farm.add_worker()
+    farm.wait_workers(2)
+    jid = farm.client.submit(scene)["id"]
+    deadline, held = time.monotonic() + 60, None
+    while held is None and time.monotonic() < deadline:  # a few frames in, with a tile in the victim's hands
+        job = farm.client.job(jid)
+        if job["frames_done"] >= 3:
+            held = next((t for t in job["tiles"] if t["state"] == "rendering" and t["worker"] == victim), None)
+        if job["state"] == "done":
+            break
+        time.sleep(0.02)
+    assert job["state"] != "done", "the sequence ended before the kill: make it slower"
+    os.kill(farm.workers[0].pid, signal.SIGKILL)
+    farm.workers[0].wait()
+    t_kill = time.monotonic()
+    job = farm.wait_job(jid, timeout=120)
+    print(f"after the kill: {time.monotonic() - t_kill:.1f} s; job {job['render_seconds']:.1f} s")
+    assert job["state"] == "done" and job["frames_done"] == 24, job
+    if held is not None and job["tiles"][held["index"]]["worker"] != victim:
+        assert job["tiles"][held["index"]]["attempts"] >= 2, "the victim's tile was taken over"
+    assert job["bvh_builds"] <= 2, "a camera-only sequence builds one BVH per worker"
+    r = farm.client.http.get(f"/v1/jobs/{jid}/frames")
+    assert [f["state"] for f in r.json()["frames"]] == ["done"] * 24
+    # Every frame through the farm is the in-process still of scene_at(k), via the CLI's fetch pattern.
+    from test_cli import clean_env, clfarm
+
+    pattern = tmp_path / "out" / "fly.####.exr"
+    got = clfarm("fetch", jid, "-o", pattern, env=clean_env(CLFARM_URL=farm.url))
+    assert got.returncode == 0, got.stderr
+    written = sorted(p.name for p in (tmp_path / "out").iterdir())
+    assert written == [f"fly.{k:04d}.exr" for k in range(1, 25)]
+    for k in range(1, 25):
+        assert_frame_is_the_still(tmp_path / "out" / f"fly.{k:04d}.exr", scene, k)
+
+
+def test_cli_submit_frames_wait_retry_frame_and_fetch_one_frame(shared_farm, tmp_path):
+    import json
+
+    from test_cli import clean_env, clfarm
+
+    env = clean_env(CLFARM_URL=shared_farm.url)
+    path = tmp_path / "seq.json"
+    path.write_text(json.dumps(camera_sequence(width=16, height=16, tile=8, spp=1, frames=4)))
+    sub = clfarm("submit", path, "--frames", "2-4x2", "--wait", env=env)
+    assert sub.returncode == 0, sub.stderr
+    jid = sub.stdout.splitlines()[0].strip()
+    job = shared_farm.client.job(jid)
+    assert job["state"] == "done" and (job["frames"], job["frame_start"], job["frame_step"]) == (2, 2, 2)
+    bad = clfarm("submit", path, "--frames", "1-9", env=env)
+    assert bad.returncode == 2 and "--frames: 1-9 is outside the scene's animation frames 1-4" in bad.stderr and not bad.stdout
+    before = tmp_path / "before.exr"
+    assert clfarm("fetch", jid, "--frame", 4, "-o", before, env=env).returncode == 0
+    # What fetch refuses, said by the function the command runs (each names its option).
+    from service.cli_frames import fetch_frames
+
+    with pytest.raises(FrameRangeError, match="--frame: 3 is not a frame of job"):
+        fetch_frames(shared_farm.client, jid, tmp_path / "x.exr", 3, None)
+    with pytest.raises(FrameRangeError, match="-o: .* sequence of 2 frames; name them with #"):
+        fetch_frames(shared_farm.client, jid, tmp_path / "all.exr", None, None)
+    # retry --frame renders frame 4 again (it was done: all its tiles); the job is done again, the same bits.
+    again = clfarm("retry", jid, "--frame", 4, env=env)
+    assert again.returncode == 0 and again.stdout.split()[0] == jid, again.stderr
+    assert again.stdout.split()[1] in ("queued", "running", "assembling", "done")
+    job = shared_farm.wait_job(jid)
+    assert job["state"] == "done" and job["frames_done"] == 2
+    frame4 = shared_farm.client.frame(jid, 4)
+    assert all(t["attempts"] == 1 and t["state"] == "done" for t in frame4["tiles"]), "rendered again from attempt 0"
+    after = tmp_path / "after.exr"
+    assert clfarm("fetch", jid, "--frame", 4, "-o", after, env=env).returncode == 0
+    assert np.array_equal(frame_rgba(before), frame_rgba(after))
+    r = shared_farm.client.http.post(f"/v1/jobs/{jid}/frames/3/retry")
+    assert r.status_code == 404 and "frame: 3 is not a frame" in r.json()["detail"]
