@@ -875,6 +875,344 @@ paths:
             schema:
               type: string
               format: binary
+  /v1/jobs/{job_id}/frames:
+    get:
+      tags:
+      - frames
+      summary: List Frames
+      description: Every frame of the job, in order, with its state and tile counts.
+      operationId: list_frames_v1_jobs__job_id__frames_get
+      security:
+      - clientToken: []
+      - sessionCookie: []
+      parameters:
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-z]{6,32}$
+          description: job id
+          title: Job Id
+        description: job id
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/FrameList'
+        '401':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+        '503':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Service Unavailable
+  /v1/jobs/{job_id}/frames/{frame}:
+    get:
+      tags:
+      - frames
+      summary: Get Frame
+      description: 'One frame: its state and its tiles (by index within the frame).'
+      operationId: get_frame_v1_jobs__job_id__frames__frame__get
+      security:
+      - clientToken: []
+      - sessionCookie: []
+      parameters:
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-z]{6,32}$
+          description: job id
+          title: Job Id
+        description: job id
+      - name: frame
+        in: path
+        required: true
+        schema:
+          type: integer
+          maximum: 1000000
+          minimum: -1000000
+          description: the scene's frame number
+          title: Frame
+        description: the scene's frame number
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/FrameInfo'
+        '401':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+        '503':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Service Unavailable
+  /v1/jobs/{job_id}/frames/{frame}/image.exr:
+    get:
+      tags:
+      - frames
+      summary: Get Frame Image
+      operationId: get_frame_image_v1_jobs__job_id__frames__frame__image_exr_get
+      security:
+      - clientToken: []
+      - sessionCookie: []
+      parameters:
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-z]{6,32}$
+          description: job id
+          title: Job Id
+        description: job id
+      - name: frame
+        in: path
+        required: true
+        schema:
+          type: integer
+          maximum: 1000000
+          minimum: -1000000
+          description: the scene's frame number
+          title: Frame
+        description: the scene's frame number
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            image/x-exr:
+              schema:
+                type: string
+                format: binary
+        '401':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '409':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Conflict
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+  /v1/jobs/{job_id}/frames/{frame}/preview.png:
+    get:
+      tags:
+      - frames
+      summary: Get Frame Preview
+      description: The frame's stored preview once it is done; before, a live one of its finished tiles.
+      operationId: get_frame_preview_v1_jobs__job_id__frames__frame__preview_png_get
+      security:
+      - clientToken: []
+      - sessionCookie: []
+      parameters:
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-z]{6,32}$
+          description: job id
+          title: Job Id
+        description: job id
+      - name: frame
+        in: path
+        required: true
+        schema:
+          type: integer
+          maximum: 1000000
+          minimum: -1000000
+          description: the scene's frame number
+          title: Frame
+        description: the scene's frame number
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema: {}
+            image/png: {}
+        '401':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '409':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Conflict
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+        '503':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Service Unavailable
+  /v1/jobs/{job_id}/frames/{frame}/retry:
+    post:
+      tags:
+      - frames
+      summary: Retry Frame
+      description: 'Render one frame again: its unfinished tiles, or all of them when it is done. A failed or
+
+        cancelled job goes back to that state once the frame is through; a done job is done again.'
+      operationId: retry_frame_v1_jobs__job_id__frames__frame__retry_post
+      security:
+      - clientToken: []
+      parameters:
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-z]{6,32}$
+          description: job id
+          title: Job Id
+        description: job id
+      - name: frame
+        in: path
+        required: true
+        schema:
+          type: integer
+          maximum: 1000000
+          minimum: -1000000
+          description: the scene's frame number
+          title: Frame
+        description: the scene's frame number
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Job'
+        '401':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '409':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Conflict
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+        '503':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Service Unavailable
   /v1/jobs/{job_id}/photons/{pass_index}/{chunk}.npy:
     put:
       tags:
@@ -1420,6 +1758,82 @@ components:
       - detail
       title: ErrorBody
       description: 'Every 4xx/5xx body: ``errors`` lists field-naming messages (``shapes[3].material.ior: must be > 1``).'
+    FrameInfo:
+      properties:
+        frame:
+          type: integer
+          title: Frame
+          description: the scene's frame number
+        index:
+          type: integer
+          title: Index
+          description: its position in the job's frames (0-based)
+        state:
+          $ref: '#/components/schemas/FrameState'
+          description: queued (no tile started), rendering, assembling (every tile done), done (image and preview written),
+            failed or cancelled (a tile ended so)
+        counts:
+          $ref: '#/components/schemas/TileCounts'
+          description: its tiles by state
+        assembled_at:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Assembled At
+          description: when its image was written, seconds since the epoch
+        tiles:
+          anyOf:
+          - items:
+              $ref: '#/components/schemas/TileInfo'
+            type: array
+          - type: 'null'
+          title: Tiles
+          description: its tiles, by index within the frame (GET .../frames/{n} only)
+      type: object
+      required:
+      - frame
+      - index
+      - state
+      - counts
+      title: FrameInfo
+      description: 'One frame of a job: its state from its tiles'', and where its results are.'
+    FrameList:
+      properties:
+        job:
+          type: string
+          title: Job
+          description: the job's id
+        frames:
+          items:
+            $ref: '#/components/schemas/FrameInfo'
+          type: array
+          title: Frames
+          description: every frame, in order
+        done:
+          type: integer
+          title: Done
+          description: frames done
+        total:
+          type: integer
+          title: Total
+          description: frames in the job
+      type: object
+      required:
+      - job
+      - frames
+      - done
+      - total
+      title: FrameList
+    FrameState:
+      type: string
+      enum:
+      - queued
+      - rendering
+      - assembling
+      - done
+      - failed
+      - cancelled
+      title: FrameState
     Health:
       properties:
         status:
@@ -1596,6 +2010,36 @@ components:
           - type: 'null'
           title: Photon Tasks
           description: 'photon jobs: passes x photon_tasks tasks, pass-major (task = pass * photon_tasks + chunk)'
+        frames:
+          type: integer
+          title: Frames
+          description: 'frames the job renders (1: a still); tile task n is tile n % frame_tiles of frame index n // frame_tiles'
+          default: 1
+        frame_start:
+          type: integer
+          title: Frame Start
+          description: the scene frame number of its first frame
+          default: 1
+        frame_step:
+          type: integer
+          title: Frame Step
+          description: frames between two of its frames (scene frame numbers)
+          default: 1
+        frame_tiles:
+          type: integer
+          title: Frame Tiles
+          description: tiles per frame (sequences; 0 for a still, whose tiles are the frame's)
+          default: 0
+        frames_done:
+          type: integer
+          title: Frames Done
+          description: 'frames assembled: their image and preview exist (sequences)'
+          default: 0
+        bvh_builds:
+          type: integer
+          title: Bvh Builds
+          description: BVH builds the workers made for it (one per worker when only the camera or materials move)
+          default: 0
       type: object
       required:
       - id
@@ -1915,7 +2359,8 @@ components:
         status:
           type: string
           title: Status
-          description: 'ok: stored; finalize: stored, the last one (the job assembles); duplicate: stored before, ignored'
+          description: 'ok: stored; frame: stored, the last of its frame (the frame assembles); finalize: stored, the last
+            one (the job assembles); duplicate: stored before, ignored'
         done:
           type: integer
           title: Done
@@ -2004,6 +2449,11 @@ components:
           type: integer
           title: Scenes Built
           description: scenes parsed and uploaded (one per job while it stays cached)
+          default: 0
+        bvh_builds:
+          type: integer
+          title: Bvh Builds
+          description: 'BVHs built (a sequence whose geometry does not move: one for all its frames)'
           default: 0
       type: object
       required:

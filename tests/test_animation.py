@@ -266,9 +266,10 @@ def test_an_animated_scene_with_a_bad_track_is_a_422_over_http(api_farm):  # noq
         assert "animation.tracks[5].target: shapes[7] does not exist (the scene has 3 shapes)" in r.json()["errors"]
 
 
-def test_the_farm_renders_an_animations_one_frame_and_refuses_a_sequence(api_farm):  # noqa: F811
-    """Until the farm renders frames, a job is one frame: the tracks of a one-frame animation are
-    applied (the stored scene is frame 3's still), and a sequence is a 422 naming `animation`."""
+def test_the_farm_renders_an_animations_one_frame_as_a_still_and_a_sequence_as_frames(api_farm):  # noqa: F811
+    """A one-frame animation is a still job (the stored scene is frame 3's still, tracks applied);
+    a sequence is a job of frames x tiles (tests/test_farm_frames.py renders them), except a
+    photon-mapping one, a 422 naming `animation`."""
     import httpx
 
     one = animated()
@@ -279,8 +280,14 @@ def test_the_farm_renders_an_animations_one_frame_and_refuses_a_sequence(api_far
         stored = http.get(f"/v1/jobs/{r.json()['id']}/scene").json()
         assert stored["camera"]["eye"] == [0.5, 1.0, 4.0] and stored["integrator"]["seed"] == frame_seed(7, FRAME)
         r = http.post("/v1/jobs", json=animated())
+        assert r.status_code == 201 and r.json()["tiles"] == 5 * 4, r.text
+        job = http.get(f"/v1/jobs/{r.json()['id']}").json()
+        assert (job["frames"], job["frame_start"], job["frame_tiles"]) == (5, 1, 4)
+        photon = animated()
+        photon["integrator"] = {"type": "photon", "spp": 4, "seed": 7}
+        r = http.post("/v1/jobs", json=photon)
         assert r.status_code == 422, r.text
-        assert any(m.startswith("animation: a farm job renders one frame; this scene has 5") for m in r.json()["errors"])
+        assert any(m.startswith("animation: a sequence (5 frames) of a photon-mapping scene") for m in r.json()["errors"])
 
 
 def test_the_flythrough_example_is_valid_and_moves_the_camera():
