@@ -256,3 +256,41 @@ def test_tile_states_have_distinct_colours_and_each_its_own_rule():
     js = (static / "app.js").read_text()
     listed = re.search(r"const TILE_STATES = \[([^\]]*)\]", js)[1]
     assert all(f"'{s}'" in listed for s in tile_states), "the legend lists every tile state"
+
+
+def test_a_sequences_frame_strip_opens_a_frames_tile_map_and_plays(page, farm, rest, shots):
+    scene = tiny_scene(width=16, height=16, tile=8, spp=2, seed=9, name="strip")
+    scene["animation"] = {
+        "start": 1,
+        "end": 3,
+        "tracks": [{"target": "camera.eye", "keys": [{"frame": 1, "value": [0, 1, 4]}, {"frame": 3, "value": [1.5, 1.2, 3.5]}]}],
+    }
+    ensure_worker(farm)
+    jid = submit(rest, scene)
+    page.goto(f"{farm.url}/#/jobs/{jid}")
+    page.wait_for_selector("#frame-strip .frame-thumb", timeout=20_000)
+    # Every frame gets its thumbnail once it is done; the tile map is one frame's 4 tiles.
+    wait_js(page, "document.querySelectorAll('#frame-strip .frame-thumb[data-thumb]').length === 3", timeout=60)
+    assert page.locator("#frame-strip .frame-thumb[data-state='done']").count() == 3
+    assert page.locator("#tilemap .tile").count() == 4
+    assert page.inner_text("[data-stat='frames'] .v") == "3 / 3"
+    page.locator("#frame-strip .frame-thumb[data-frame='2']").click()
+    wait_js(page, "document.querySelector(\"#frame-strip .frame-thumb[data-frame='2']\").classList.contains('sel')")
+    wait_js(page, "document.querySelectorAll('#tilemap .tile.done').length === 4")
+    assert page.get_attribute("#exr-link", "href") == f"/v1/jobs/{jid}/frames/2/image.exr"
+    exr = page.context.request.get(farm.url + f"/v1/jobs/{jid}/frames/2/image.exr")
+    assert exr.status == 200 and exr.body()[:4] == b"\x76\x2f\x31\x01"
+    page.locator("#tilemap .tile").nth(3).click()
+    assert "Frame 2 · tile 3" in page.inner_text(".tile-detail")
+    # Play steps the preview through the finished frames.
+    page.click("#frame-play")
+    seen = set()
+    deadline = time.monotonic() + 10
+    while len(seen) < 3 and time.monotonic() < deadline:
+        sel = page.evaluate("document.querySelector('#frame-strip .frame-thumb.sel')?.dataset.frame")
+        seen.add(sel)
+        time.sleep(0.01)
+    assert seen >= {"1", "2", "3"}, seen
+    page.click("#frame-play")
+    assert page.get_attribute("#frame-play", "data-playing") is None
+    page.screenshot(path=str(shots / "job-frames.png"), full_page=True)

@@ -1,4 +1,4 @@
-/* clfarm dashboard: jobs, a job's live preview and tile map, workers.
+/* clfarm dashboard: jobs, a job's live preview and tile map (a sequence's: per frame, with a frame strip), workers.
  *
  * Plain JavaScript, no build step, no library. Every piece of data comes from the
  * /v1 API. Auth: the client token, entered once, stays in sessionStorage (this
@@ -484,6 +484,84 @@
     return h('dl', { class: 'kv' }, items);
   }
 
+  // A sequence's frame strip: each frame's state and, once done, its preview as a thumbnail;
+  // a click shows that frame's tile map and preview, Play steps through the finished previews.
+  function frameStrip(id, onPick, onPlay) {
+    const items = [];
+    const urls = [];
+    let timer = 0;
+    let fps = 24;
+    const list = h('div', { class: 'frame-strip', id: 'frame-strip', role: 'list', 'aria-label': 'frames' });
+    const play = h('button', { class: 'small', id: 'frame-play', onclick: () => toggle() }, 'Play');
+    const count = h('span', { class: 'right muted', id: 'frames-count' });
+    const el = h('section', { class: 'panel wide', id: 'frames-panel', hidden: true },
+      h('h2', null, 'Frames ', play, count), h('div', { class: 'panel-body' }, list));
+
+    function item(f) {
+      const img = h('img', { alt: `frame ${f.frame}` });
+      const label = h('span', { class: 'frame-no mono' }, String(f.frame));
+      const b = badge(f.state);
+      const btn = h('button', { class: 'frame-thumb', role: 'listitem', 'data-frame': f.frame, 'data-index': f.index,
+        title: `frame ${f.frame}`, onclick: () => { stop(); onPick(f.index, true); } }, img, label, b);
+      list.append(btn);
+      return { btn, img, b, loading: false };
+    }
+
+    async function thumb(f, it) {
+      it.loading = true;
+      try {
+        const blob = await (await request(`/v1/jobs/${id}/frames/${f.frame}/preview.png`)).blob();
+        if (urls[f.index]) URL.revokeObjectURL(urls[f.index]);
+        urls[f.index] = URL.createObjectURL(blob);
+        it.img.src = urls[f.index];
+        it.btn.dataset.thumb = '1';
+      } catch (_) {
+        it.loading = false; // the next update tries again
+      }
+    }
+
+    function update(listing, shown, rate) {
+      el.hidden = false;
+      if (rate) fps = rate;
+      setText(count, `${listing.done} of ${listing.total} done`);
+      for (const f of listing.frames) {
+        const it = items[f.index] || (items[f.index] = item(f));
+        it.btn.dataset.state = f.state;
+        setBadge(it.b, f.state);
+        it.btn.classList.toggle('sel', f.index === shown);
+        if (f.state !== 'done' && it.btn.dataset.thumb) { // rendered again: its old preview goes
+          delete it.btn.dataset.thumb;
+          it.img.removeAttribute('src');
+          it.loading = false;
+        }
+        if (f.state === 'done' && !it.loading) thumb(f, it);
+      }
+    }
+
+    function finished() { return urls.map((u, i) => (u ? i : -1)).filter((i) => i >= 0); }
+
+    function toggle() {
+      if (timer) { stop(); return; }
+      const order = finished();
+      if (!order.length) return;
+      let k = 0;
+      setText(play, 'Pause');
+      play.dataset.playing = '1';
+      const step = () => { onPlay(order[k % order.length], urls[order[k % order.length]]); k += 1; };
+      step();
+      timer = setInterval(step, Math.max(40, 1000 / fps));
+    }
+
+    function stop() {
+      if (timer) clearInterval(timer);
+      timer = 0;
+      setText(play, 'Play');
+      delete play.dataset.playing;
+    }
+
+    return { el, update, stop, close() { stop(); for (const u of urls) if (u) URL.revokeObjectURL(u); } };
+  }
+
   function jobView(root, id) {
     let job = null;
     let scene = null;
@@ -515,7 +593,7 @@
     const stats = h('div', { class: 'stats' });
     const statEls = {};
     for (const [k, label] of [['done', 'Tiles done'], ['rendering', 'Rendering'], ['failed', 'Failed'],
-      ['elapsed', 'Elapsed'], ['workers', 'Workers'], ['spp', 'Samples / px'], ['photons', 'Photon tasks']]) {
+      ['elapsed', 'Elapsed'], ['workers', 'Workers'], ['spp', 'Samples / px'], ['photons', 'Photon tasks'], ['frames', 'Frames done']]) {
       statEls[k] = h('div', { class: 'v' });
       stats.append(h('div', { class: 'stat', 'data-stat': k }, h('div', { class: 'k' }, label), statEls[k]));
     }
@@ -525,6 +603,22 @@
     const tilesCount = h('span', { class: 'right muted' });
     const logPanel = h('section', { class: 'panel wide', hidden: true },
       h('h2', null, 'Worker log'), h('pre', { class: 'log' }));
+    // A sequence (job.frames > 1): the preview and tile map show one frame, `shown`; they follow
+    // the frame rendering now until a frame is picked in the strip.
+    let frames = null;
+    let shown = 0;
+    let pinned = false;
+    const isSeq = () => !!job && job.frames > 1;
+    const frameNo = (i) => job.frame_start + i * job.frame_step;
+    const perFrame = () => (isSeq() ? job.frame_tiles : job.counts.total);
+    const shownTiles = () => (!job || !job.tiles ? null : isSeq() ? job.tiles.slice(shown * job.frame_tiles, (shown + 1) * job.frame_tiles) : job.tiles);
+    const strip = frameStrip(id, (i, pick) => showFrame(i, pick), (i, url) => {
+      shown = i;
+      img.src = url;
+      setText(previewInfo, `frame ${frameNo(i)} · playing`);
+      strip.update(frames, shown);
+      schedule();
+    });
 
     root.append(
       h('div', { class: 'crumb' }, h('a', { href: '#/' }, 'Jobs'), ' / '),
@@ -542,6 +636,7 @@
         h('div', { class: 'side' },
           h('section', { class: 'panel' }, h('h2', null, 'Progress'), stats, h('div', { class: 'panel-body' }, bar)),
           h('section', { class: 'panel' }, h('h2', null, 'Scene'), sceneBody)),
+        strip.el,
         h('section', { class: 'panel wide' }, h('h2', null, 'Tiles'),
           h('div', { class: 'table-wrap tiles-scroll' },
             h('table', { class: 'cards', id: 'tiles-table' },
@@ -556,7 +651,7 @@
 
     function buildTiles() {
       const film = scene.film;
-      const total = job.counts.total;
+      const total = perFrame();
       const rects = tileRects(film, total);
       for (const el of [previewFrame, map]) el.style.aspectRatio = `${film.width} / ${film.height}`;
       map.replaceChildren();
@@ -591,9 +686,9 @@
     }
 
     function renderDetail() {
-      const t = job && job.tiles && job.tiles[selected];
+      const t = job && job.tiles && (shownTiles() || [])[selected];
       if (!t) return;
-      const parts = [h('b', null, `Tile ${t.index}`), ` · ${t.state}`];
+      const parts = [h('b', null, isSeq() ? `Frame ${frameNo(shown)} · tile ${selected}` : `Tile ${t.index}`), ` · ${t.state}`];
       if (t.worker) parts.push(` · ${t.worker}`);
       parts.push(` · ${t.attempts} attempt${t.attempts === 1 ? '' : 's'}`);
       if (t.seconds != null) parts.push(` · ${fmtDuration(t.seconds)}`);
@@ -622,8 +717,14 @@
       setText(liveLabel, job.state === 'done' ? 'final' : TERMINAL.has(job.state) ? job.state : es ? 'live' : 'updating');
       cancel.hidden = !ACTIVE.has(job.state);
       retry.hidden = !RETRYABLE.has(job.state);
-      exr.classList.toggle('disabled', job.state !== 'done');
-      exr.setAttribute('aria-disabled', String(job.state !== 'done'));
+      const exrReady = isSeq() ? !!(frames && frames.frames[shown] && frames.frames[shown].state === 'done') : job.state === 'done';
+      if (isSeq()) {
+        exr.href = `/v1/jobs/${id}/frames/${frameNo(shown)}/image.exr`;
+        exr.download = `${job.name || id}.${String(frameNo(shown)).padStart(4, '0')}.exr`;
+        setText(exr, `Download frame ${frameNo(shown)}`);
+      }
+      exr.classList.toggle('disabled', !exrReady);
+      exr.setAttribute('aria-disabled', String(!exrReady));
       errorBox.hidden = !job.error;
       setText(errorBox, job.error || '');
       const c = job.counts;
@@ -642,13 +743,17 @@
       stage.hidden = !job.stage || job.stage === 'tiles';
       setText(stage, job.stage === 'photons' ? 'photon pass · gather tiles wait' : job.stage === 'gather' ? 'gather' : '');
       bar.update(c);
-      setText(tilesCount, `${c.done} of ${c.total} done`);
+      const st = shownTiles() || [];
+      setText(tilesCount, isSeq() ? `frame ${frameNo(shown)}: ${st.filter((t) => t.state === 'done').length} of ${st.length} done`
+        : `${c.done} of ${c.total} done`);
+      statEls.frames.parentElement.hidden = !isSeq();
+      if (isSeq()) setText(statEls.frames, `${job.frames_done} / ${job.frames}`);
       if (job.log && job.log.length) {
         logPanel.hidden = false;
         setText($('.log', logPanel), job.log.join('\n'));
       }
       if (!job.tiles || !cells.length) return;
-      job.tiles.forEach((t, n) => {
+      shownTiles().forEach((t, n) => {
         const cell = cells[n];
         if (!cell) return;
         const sel = n === selected ? ' sel' : '';
@@ -684,14 +789,17 @@
       const wait = Math.max(0, 300 - (Date.now() - preview.last));
       setTimeout(async () => {
         try {
-          const blob = await (await request(`/v1/jobs/${id}/preview.png`)).blob();
+          const path = isSeq() ? `/v1/jobs/${id}/frames/${frameNo(shown)}/preview.png` : `/v1/jobs/${id}/preview.png`;
+          const blob = await (await request(path)).blob();
           if (stopped) return;
           const url = URL.createObjectURL(blob);
           img.onload = () => { if (preview.url && preview.url !== url) URL.revokeObjectURL(preview.url); preview.url = url; };
           img.src = url;
           preview.version += 1;
           img.dataset.version = String(preview.version);
-          setText(previewInfo, `preview · ${job.counts.done}/${job.counts.total} tiles`);
+          const st = shownTiles() || [];
+          setText(previewInfo, isSeq() ? `frame ${frameNo(shown)} · ${st.filter((t) => t.state === 'done').length}/${st.length} tiles`
+            : `preview · ${job.counts.done}/${job.counts.total} tiles`);
         } catch (e) {
           if (e.status !== 404) toast(e.message);
         } finally {
@@ -728,7 +836,14 @@
       on('snapshot', (d) => { job.state = d.state; schedule(); setLive(true); });
       on('tile', (d) => {
         applyTileEvent(d);
-        if (d.state === 'done') refreshPreview();
+        if (d.state === 'done' && (!isSeq() || Math.floor(d.tile / job.frame_tiles) === shown)) refreshPreview();
+      });
+      on('frame', (d) => {
+        if (!frames || !frames.frames[d.index]) return;
+        frames.frames[d.index].state = d.state;
+        frames.done = frames.frames.filter((f) => f.state === 'done').length;
+        if (d.state === 'done') job.frames_done = frames.done;
+        follow();
       });
       on('takeover', (d) => { applyTileEvent({ ...d, state: 'rendering' }); });
       on('retry', () => refetch());
@@ -765,12 +880,38 @@
       if (es) { es.close(); es = null; }
     }
 
+    // The frame the preview and tile map show: the one picked, or the first not done yet.
+    function follow() {
+      if (!frames) return;
+      if (!pinned) {
+        const next = frames.frames.findIndex((f) => f.state !== 'done');
+        const target = next < 0 ? frames.frames.length - 1 : next;
+        if (target !== shown) { showFrame(target, false); return; }
+      }
+      strip.update(frames, shown, scene && scene.animation && scene.animation.fps);
+      schedule();
+    }
+
+    function showFrame(i, pick) {
+      if (pick) pinned = true;
+      shown = i;
+      selected = null;
+      if (frames) strip.update(frames, shown);
+      detailLine.replaceChildren('Select a tile for its details.');
+      schedule();
+      refreshPreview();
+    }
+
     async function refetch() {
       const fresh = await api(`/v1/jobs/${id}`);
       if (stopped) return;
       const first = !job;
       job = fresh;
-      if (first || cells.length !== job.counts.total) {
+      if (isSeq()) {
+        frames = await api(`/v1/jobs/${id}/frames`);
+        if (stopped) return;
+      }
+      if (first || cells.length !== perFrame()) {
         if (!scene) {
           scene = await api(`/v1/jobs/${id}/scene`);
           sceneBody.replaceChildren(sceneSummary(scene, job));
@@ -778,6 +919,7 @@
         buildTiles();
         refreshPreview();
       }
+      if (isSeq()) follow();
       render();
       openEvents();
     }
@@ -821,6 +963,7 @@
         poll.stop();
         unsubscribe();
         closeEvents();
+        strip.close();
         if (preview.url) URL.revokeObjectURL(preview.url);
       },
     };
