@@ -21,6 +21,10 @@
    farm, HTTP uploads and EXR encoding included: tiles/s.
 
 Which PoCL ran is printed first.
+
+``python -m bench.farm --frames 48 [--size 128] [--spp 16]`` runs only the
+sequence benchmark instead (`bench.farm_frames`): a 48-frame camera animation
+on 2 workers vs its 48 stills rendered in-process, with the BVH builds.
 """
 
 from __future__ import annotations
@@ -146,12 +150,21 @@ def dispatch(tiles: int, consumers: int, tmp: Path) -> float:
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--size", type=int, default=512)
-    ap.add_argument("--spp", type=int, nargs="+", default=[16, 64])
+    ap.add_argument("--size", type=int, default=None, help="film edge (default 512; 128 with --frames)")
+    ap.add_argument("--spp", type=int, nargs="+", default=None, help="samples per pixel (default 16 64; 16 with --frames)")
+    ap.add_argument("--frames", type=int, default=None, help="only the sequence benchmark: this many frames (bench.farm_frames)")
     ap.add_argument("--tiles", type=int, default=20000)
     ap.add_argument("--tiny", type=int, default=128, help="film edge of the tiny-tile end-to-end run")
     ap.add_argument("--tile-sizes", type=int, nargs="+", default=[32, 64])
     args = ap.parse_args(argv)
+    if args.frames is not None:
+        from bench.farm_frames import run
+
+        with tempfile.TemporaryDirectory(prefix="clfarm-bench-") as t:
+            run(args.frames, args.size or 128, (args.spp or [16])[0], args.tile_sizes[0], Path(t))
+        return
+    args.size = args.size or 512
+    args.spp = args.spp or [16, 64]
     with tempfile.TemporaryDirectory(prefix="clfarm-bench-") as t:
         tmp = Path(t)
         # Per-tile costs (claim, EXR encode, upload, store, complete) are paid per tile while

@@ -374,7 +374,9 @@ def watch(ctx: typer.Context, job: str = typer.Argument(...)):
 def fetch(
     ctx: typer.Context,
     job: str = typer.Argument(...),
-    output: Path = typer.Option(..., "-o", "--output", help="where to write the EXR; a sequence's: with # for the frame number (out/shot.####.exr)"),
+    output: Path = typer.Option(
+        ..., "-o", "--output", help="where to write the EXR; a sequence's: with # for the frame number (out/shot.####.exr)"
+    ),
     preview: Path | None = typer.Option(None, "--preview", help="also write the PNG preview here (a sequence's: with #)"),
     frame: int | None = typer.Option(None, "--frame", help="only this frame (the scene's frame number)"),
 ):

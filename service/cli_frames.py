@@ -35,7 +35,8 @@ def fetch_frames(client, job_id: str, output: Path, frame: int | None, preview: 
         numbers = [frame]
     elif len(numbers) > 1 and not has_pattern(str(output)):
         raise FrameRangeError(
-            f"-o: job {job_id} is a sequence of {len(numbers)} frames; name them with # (e.g. out/shot.####.exr), or pick one with --frame N"
+            f"-o: job {job_id} is a sequence of {len(numbers)} frames; name them with # (e.g. out/shot.####.exr), "
+            "or pick one with --frame N"
         )
     if preview is not None and len(numbers) > 1 and not has_pattern(str(preview)):
         raise FrameRangeError("--preview: name one file per frame with # (e.g. out/shot.####.png)")

@@ -131,12 +131,16 @@ class Job(BaseModel):
     photon_tasks: list[PhotonTaskInfo] | None = Field(
         default=None, description="photon jobs: passes x photon_tasks tasks, pass-major (task = pass * photon_tasks + chunk)"
     )
-    frames: int = Field(default=1, description="frames the job renders (1: a still); tile task n is tile n % frame_tiles of frame index n // frame_tiles")
+    frames: int = Field(
+        default=1, description="frames the job renders (1: a still); tile task n is tile n % frame_tiles of frame index n // frame_tiles"
+    )
     frame_start: int = Field(default=1, description="the scene frame number of its first frame")
     frame_step: int = Field(default=1, description="frames between two of its frames (scene frame numbers)")
     frame_tiles: int = Field(default=0, description="tiles per frame (sequences; 0 for a still, whose tiles are the frame's)")
     frames_done: int = Field(default=0, description="frames assembled: their image and preview exist (sequences)")
-    bvh_builds: int = Field(default=0, description="BVH builds the workers made for it (one per worker when only the camera or materials move)")
+    bvh_builds: int = Field(
+        default=0, description="BVH builds the workers made for it (one per worker when only the camera or materials move)"
+    )
 
     @property
     def progress(self) -> float:

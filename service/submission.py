@@ -130,7 +130,9 @@ class Submission:
             n_existing = existing.photon_counts.total if existing.photon_counts else 0
             result = SubmitResult(id=jid, state=existing.state, tiles=existing.counts.total, photon_tasks=n_existing, created=False)
             return Submitted(result, None)
-        result = SubmitResult(id=jid, state=JobState.queued, tiles=len(tiles) * len(frames), photon_tasks=n_photon, created=True, warnings=warnings)
+        result = SubmitResult(
+            id=jid, state=JobState.queued, tiles=len(tiles) * len(frames), photon_tasks=n_photon, created=True, warnings=warnings
+        )
         return Submitted(result, f"/v1/jobs/{jid}")
 
     def validate(self, body: bytes, may_use: Callable[[str], bool] | None = None) -> Scene:

@@ -26,7 +26,10 @@ def camera_sequence(width: int = 32, height: int = 24, tile: int = 16, spp: int 
         "end": frames,
         "tracks": [
             {"target": "camera.eye", "keys": [{"frame": 1, "value": [0, 1, 4]}, {"frame": max(2, frames), "value": [1.5, 1.2, 3.5]}]},
-            {"target": "materials.red.reflectance", "keys": [{"frame": 1, "value": [0.7, 0.3, 0.2]}, {"frame": max(2, frames), "value": [0.2, 0.3, 0.7]}]},
+            {
+                "target": "materials.red.reflectance",
+                "keys": [{"frame": 1, "value": [0.7, 0.3, 0.2]}, {"frame": max(2, frames), "value": [0.2, 0.3, 0.7]}],
+            },
         ],
     }
     return scene
@@ -50,7 +53,12 @@ def assert_frame_is_the_still(path, scene: dict, k: int) -> None:
 def test_frame_ranges_parse_and_errors_name_the_option():
     assert parse_range("1-120x2") == FrameRange(1, 120, 2) and list(parse_range("1-9x4").frames()) == [1, 5, 9]
     assert parse_range("7") == FrameRange(7, 7, 1) and parse_range("-5--1") == FrameRange(-5, -1, 1)
-    for bad, words in (("abc", "not a frame range"), ("5-3", "ends (at 3) before it starts (at 5)"), ("1-9x0", "step 0"), ("", "not a frame")):
+    for bad, words in (
+        ("abc", "not a frame range"),
+        ("5-3", "ends (at 3) before it starts (at 5)"),
+        ("1-9x0", "step 0"),
+        ("", "not a frame"),
+    ):
         with pytest.raises(FrameRangeError, match="--frames") as e:
             parse_range(bad)
         assert words in str(e.value)
@@ -82,7 +90,10 @@ def test_camera_only_frames_reuse_the_bvh_and_moving_geometry_rebuilds_it():
     assert built == [True, False, False, False] and cache.builds == 1
     moving = camera_sequence(frames=3)
     moving["animation"]["tracks"].append(
-        {"target": "shapes[0].transform", "keys": [{"frame": 1, "value": {"translate": [0, 0, 0]}}, {"frame": 3, "value": {"translate": [0.4, 0, 0]}}]}
+        {
+            "target": "shapes[0].transform",
+            "keys": [{"frame": 1, "value": {"translate": [0, 0, 0]}}, {"frame": 3, "value": {"translate": [0.4, 0, 0]}}],
+        }
     )
     frames = FrameRenderers("job2", validate_scene(moving), AssetSource(), device, cache, DEFAULT_LIMITS)
     # Frame 1 has the sphere where the first scene had it: the same content, so that BVH is reused.

@@ -36,7 +36,9 @@ def is_sequence(scene: Scene) -> bool:
 class FrameRenderers:
     """The renderers of a sequence's frames (a few, least recently used first out)."""
 
-    def __init__(self, job_id: str, scene: Scene, assets: AssetSource, device: Device, geometry: GeometryCache, limits: Limits, keep: int = 2):
+    def __init__(
+        self, job_id: str, scene: Scene, assets: AssetSource, device: Device, geometry: GeometryCache, limits: Limits, keep: int = 2
+    ):
         if scene.animation is None:
             raise ValueError("a sequence needs an animation block")
         self.job_id = job_id

@@ -45,8 +45,8 @@ if TYPE_CHECKING:
 from .film import SampleBuffers, TileFilm
 from .geometry import GeometryBuffers
 from .integrators import make_integrator
-from .scene_compile import compile_scene
 from .scene_cache import GeometryCache, geometry_key
+from .scene_compile import compile_scene
 from .scene_device import SceneBuffers
 
 MIN_PASS_ITEMS = 32768

@@ -17,19 +17,22 @@ whatever happened to one API, the job ends with every frame written.
 from __future__ import annotations
 
 import logging
-from typing import TYPE_CHECKING
+import threading
+from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 
 from .. import __version__, render_cache
+from ..atomicfile import private_dir
+from ..imaging.assemble import FilmAccumulator
 from ..imaging.exr import write_frame
 from ..imaging.preview import png_bytes, write_png
 from ..jobs import Job
+from ..protocol.queue import Queue
 from ..protocol.tile_result import TileResult
 from ..scene import Scene, tile_grid
 from ..scene.timeline import scene_at
-from ..atomicfile import private_dir
-
-if TYPE_CHECKING:
-    from .assembly import Assembler
+from ..settings import Settings
+from ..storage import Storage
 
 log = logging.getLogger("clfarm.api.assembly")
 
@@ -40,26 +43,45 @@ def accumulator_key(job_id: str, index: int) -> str:
 
 
 class FrameAssembly:
-    """The per-frame half of `Assembler` (mixed in)."""
+    """The per-frame half of `Assembler` (mixed in: the attributes and methods below are its)."""
 
-    def frame_tiles(self: Assembler, job_id: str) -> int:
+    queue: Queue
+    storage: Storage
+    settings: Settings
+    _lock: threading.Lock
+    _preview_lock: threading.Lock
+    _pool: ThreadPoolExecutor
+    _previews: OrderedDict[str, FilmAccumulator]
+
+    def scene(self, job_id: str) -> Scene | None:
+        raise NotImplementedError
+
+    def tiles(self, job_id: str) -> list | None:
+        raise NotImplementedError
+
+    def _accumulator(self, job_id: str, scene: Scene) -> FilmAccumulator:
+        raise NotImplementedError
+
+    def frame_tiles(self, job_id: str) -> int:
         grid = self.tiles(job_id)
         return len(grid) if grid else 0
 
-    def assemble_frame_soon(self: Assembler, job_id: str, index: int) -> None:
+    def assemble_frame_soon(self, job_id: str, index: int) -> None:
         self._pool.submit(self._assemble_frame_logged, job_id, index)
 
-    def _assemble_frame_logged(self: Assembler, job_id: str, index: int) -> None:
+    def _assemble_frame_logged(self, job_id: str, index: int) -> None:
         try:
             job = self.queue.get_job(job_id, tiles=False)
             if job is not None:
                 missing = self.assemble_frame(job_id, job, index)
                 if missing:  # the job's finalize sends them back to the queue
-                    log.warning("job %s frame index %d: tile results %s are missing; the finalize renders them again", job_id, index, missing)
+                    log.warning(
+                        "job %s frame index %d: tile results %s are missing; the finalize renders them again", job_id, index, missing
+                    )
         except Exception:  # the job's finalize assembles it again, and fails the job if it fails again
             log.exception("assembling frame index %d of job %s failed", index, job_id)
 
-    def assemble_frame(self: Assembler, job_id: str, job: Job, index: int) -> list[int]:
+    def assemble_frame(self, job_id: str, job: Job, index: int) -> list[int]:
         """Write frame ``index``'s image and preview and record it; the tile tasks whose results are missing."""
         scene = self.scene(job_id)
         if scene is None:
@@ -91,10 +113,10 @@ class FrameAssembly:
             self._previews.pop(accumulator_key(job_id, index), None)
         return []
 
-    def _frame_scene(self: Assembler, scene: Scene, frame: int) -> Scene:
+    def _frame_scene(self, scene: Scene, frame: int) -> Scene:
         return scene_at(scene, frame, self.settings.limits)
 
-    def finalize_sequence(self: Assembler, job_id: str, scene: Scene, job: Job) -> None:
+    def finalize_sequence(self, job_id: str, scene: Scene, job: Job) -> None:
         """Every tile is done: write the frames not written yet, then end the job."""
         marks = self.queue.frame_marks(job_id)
         missing: list[int] = []
@@ -112,7 +134,7 @@ class FrameAssembly:
         if self.queue.finish_assembly(job_id, max(0.0, self.queue.now() - started)):
             render_cache.remember(self.queue, scene, job)
 
-    def frame_preview_png(self: Assembler, job_id: str, job: Job, index: int) -> bytes | None:
+    def frame_preview_png(self, job_id: str, job: Job, index: int) -> bytes | None:
         """The live preview of frame ``index``: its tiles done so far."""
         scene = self.scene(job_id)
         if scene is None:
@@ -121,7 +143,7 @@ class FrameAssembly:
         tasks = list(range(index * ft, index * ft + ft))
         with self._preview_lock:
             acc = self._accumulator(accumulator_key(job_id, index), scene)
-            for n, state in zip(tasks, self.queue.task_states(job_id, "tile", tasks)):
+            for n, state in zip(tasks, self.queue.task_states(job_id, "tile", tasks), strict=False):
                 path = self.storage.tile_path(job_id, n)
                 if state == "done" and (n - index * ft) not in acc.tiles_added and path.is_file():
                     acc.add(TileResult.read_exr(path))

@@ -23,7 +23,7 @@ router = APIRouter(prefix="/v1/jobs", tags=["frames"], dependencies=[Depends(req
 
 FramePath = Path(..., ge=-1_000_000, le=1_000_000, description="the scene's frame number")
 EXR = {"content": {"image/x-exr": {"schema": {"type": "string", "format": "binary"}}}}
-PNG = {"content": {"image/png": {}}}
+PNG: dict = {"content": {"image/png": {}}}
 
 
 def _range_text(job: Job) -> str:
@@ -60,7 +60,9 @@ def list_frames(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: Use
 
 
 @router.get("/{job_id}/frames/{frame}", response_model=FrameInfo, responses=error_responses(401, 404, 422, 503))
-def get_frame(job_id: str = JobPath, frame: int = FramePath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)) -> FrameInfo:
+def get_frame(
+    job_id: str = JobPath, frame: int = FramePath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)
+) -> FrameInfo:
     """One frame: its state and its tiles (by index within the frame)."""
     job = _job_or_404(farm, job_id, tiles=False, user=user)
     return _frames(farm, job, [_index_or_404(job, frame)], with_tiles=True)[0]
@@ -73,9 +75,7 @@ def _done_frame(farm: Farm, job: Job, frame: int) -> None:
         raise ApiError(409, f"frame {frame} of job {job.id} is {info.state.value}; its image exists once it is done")
 
 
-@router.get(
-    "/{job_id}/frames/{frame}/image.exr", response_class=FileResponse, responses={200: EXR, **error_responses(401, 404, 409, 422)}
-)
+@router.get("/{job_id}/frames/{frame}/image.exr", response_class=FileResponse, responses={200: EXR, **error_responses(401, 404, 409, 422)})
 def get_frame_image(job_id: str = JobPath, frame: int = FramePath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)):
     job = _job_or_404(farm, job_id, tiles=False, user=user)
     _done_frame(farm, job, frame)
