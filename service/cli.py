@@ -336,6 +336,14 @@ def status(
             f"{c['failed']} failed{cancelled}",
             highlight=False,
         )
+        if int(j.get("frames") or 1) > 1:
+            last = j["frame_start"] + (j["frames"] - 1) * j["frame_step"]
+            out.print(
+                f"  frames {j['frames_done']}/{j['frames']} done (frames {j['frame_start']}-{last}"
+                + (f"x{j['frame_step']}" if j["frame_step"] != 1 else "")
+                + f", {j['frame_tiles']} tiles each; BVH builds {j['bvh_builds']})",
+                highlight=False,
+            )
         pc = j.get("photon_counts")
         if pc:
             out.print(

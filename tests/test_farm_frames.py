@@ -235,5 +235,9 @@ def test_cli_submit_frames_wait_retry_frame_and_fetch_one_frame(shared_farm, tmp
     after = tmp_path / "after.exr"
     assert clfarm("fetch", jid, "--frame", 4, "-o", after, env=env).returncode == 0
     assert np.array_equal(frame_rgba(before), frame_rgba(after))
+    watched = clfarm("watch", jid, env=env)
+    assert watched.returncode == 0 and f"{jid} frames" in watched.stderr and "2/2" in watched.stderr, watched.stderr
+    status = clfarm("status", jid, env=env)
+    assert "frames 2/2 done (frames 2-4x2, 4 tiles each" in " ".join(status.stdout.split()), status.stdout
     r = shared_farm.client.http.post(f"/v1/jobs/{jid}/frames/3/retry")
     assert r.status_code == 404 and "frame: 3 is not a frame" in r.json()["detail"]

@@ -91,6 +91,8 @@ class Assembler(FrameAssembly):
             self._scenes.pop(job_id, None)
             self._grids.pop(job_id, None)
             self._previews.pop(job_id, None)
+            for key in [k for k in self._previews if k.startswith(job_id + "/")]:  # a sequence's frames
+                self._previews.pop(key, None)
 
     # -- the final frame --------------------------------------------------------------------
     def finalize_soon(self, job_id: str) -> None:
