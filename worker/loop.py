@@ -12,7 +12,11 @@ job's scene.
   task taken over, stops the render at the next sample pass, so a cancel
   reaches a busy worker within about a second and frees it.
 * Keeps the renderers (parsed scene, BVH, device buffers) of recent jobs in
-  an LRU (`scene_cache`), so each job is prepared once per worker.
+  an LRU (`scene_cache`), so each job is prepared once per worker. A
+  sequence's frames each get a renderer (`frame_renderers`) whose BVH comes
+  from a cache keyed by geometry content, so a camera-only or material-only
+  animation builds one BVH per worker (``bvh_builds`` in the heartbeat and
+  the job).
 * Uploads a finished tile from a background thread while the next one
   renders (one upload in flight), so the device does not wait on HTTP.
 * Redis or the API being down never loses the tile in hand: every call backs
@@ -74,7 +78,8 @@ from service.worker_tags import parse_tags
 from .api_client import ApiClient, ApiRefused, GaveUp
 from .assets import AssetSource
 from .bvh_sharing import SharingStats
-from .scene_cache import SceneCache
+from .frame_renderers import FrameRenderers, is_sequence
+from .scene_cache import GeometryCache, SceneCache
 from .task_log import TaskLogCapture
 
 if TYPE_CHECKING:
@@ -160,6 +165,7 @@ class Worker:
         self.api = ApiClient(s.url, s.worker_token or s.token, s.asset_cache_dir, s.backoff_max_seconds)
         self.cache: SceneCache = SceneCache(s.scene_cache_size)
         self.bvh_stats = SharingStats()
+        self.geometry: GeometryCache = GeometryCache(2)  # sequences' BVHs by geometry content
         self.stopping = threading.Event()
         self.current: _InFlight | None = None  # being rendered
         self.waiting: _InFlight | None = None  # rendered, waiting for the previous upload to finish
@@ -177,6 +183,7 @@ class Worker:
         self.hung_recoveries = 0
         self.samples_rendered = 0
         self.render_seconds = 0.0
+        self._still_bvh_builds = 0
 
     # -- process ----------------------------------------------------------------------
     def install_signals(self) -> None:
@@ -284,6 +291,7 @@ class Worker:
             "hung_recoveries": self.hung_recoveries,
             "samples_rendered": self.samples_rendered,
             "render_seconds": repr(self.render_seconds),
+            "bvh_builds": self.geometry.builds + self._still_bvh_builds,
         }
 
     def _lease_loop(self) -> None:
@@ -412,8 +420,14 @@ class Worker:
 
         scene = validate_scene(self.api.scene_json(job_id, keep_trying), self.settings.limits)
         assets = AssetSource(fetch=lambda sha: self.api.asset(sha, keep_trying))
-        photon_source = (lambda p: self._photon_pass(job_id, p)) if scene.integrator.type == "photon" else None
         share = _ApiBvhShare(self.api, keep_trying) if self.settings.share_prepared else None
+        if is_sequence(scene):  # each frame's renderer is made when its first tile comes
+            assert self.device is not None
+            frames = FrameRenderers(
+                job_id, scene, assets, self.device, self.geometry, self.settings.limits, bvh_share=share, bvh_stats=self.bvh_stats
+            )
+            return frames, frames.grid
+        photon_source = (lambda p: self._photon_pass(job_id, p)) if scene.integrator.type == "photon" else None
         renderer = SceneRenderer(
             scene, assets, self.device, photon_source=photon_source, on_prepare=on_prepare, bvh_share=share, bvh_stats=self.bvh_stats
         )
@@ -422,7 +436,16 @@ class Worker:
             self.queue.observe("scene_prepare_seconds", renderer.prepare_seconds)
         except redis.RedisError as e:  # a figure lost is no reason to fail the tile
             log.debug("could not record the scene's preparation time (%s)", e)
+        self._still_bvh_builds += 1
+        self._count_bvh_build(job_id)
         return renderer, tile_grid(scene.film)
+
+    def _count_bvh_build(self, job_id: str) -> None:
+        """The job's ``bvh_builds`` (a statistic: not worth waiting for Redis over)."""
+        try:
+            self.queue.count_bvh_build(job_id)
+        except redis.RedisError as e:
+            log.debug("could not count a BVH build of job %s (%s)", job_id, e)
 
     def _photon_pass(self, job_id: str, pass_index: int):
         """A pass's photon map, fetched from the API (the renderer loads it once per job)."""
@@ -512,6 +535,8 @@ class Worker:
         def body() -> None:
             try:
                 renderer, grid = cache.get(task.job, lambda: self._build(task.job, keep_trying, cur))
+                if isinstance(renderer, FrameRenderers):
+                    renderer = self._frame_renderer(renderer, task)
                 cur.last_progress = time.monotonic()  # the scene is ready: the no-progress clock starts here
                 cur.scene_ready = True
                 if task.kind == "photon":
@@ -546,6 +571,9 @@ class Worker:
         builds = self.cache.builds
         self.cache = SceneCache(self.settings.scene_cache_size)
         self.cache.builds = builds  # scenes_built counts this process's builds
+        geometry_builds = self.geometry.builds
+        self.geometry = GeometryCache(2)  # its BVHs live on the old context too
+        self.geometry.builds = geometry_builds
         try:
             self.device = open_device(self.settings)
         except Exception:
@@ -553,9 +581,19 @@ class Worker:
             os._exit(EXIT_TASK_TIMEOUT)
         log.info("worker %s: fresh device context after a hung render (%d so far)", self.id, self.hung_recoveries)
 
+    def _frame_renderer(self, frames: FrameRenderers, task: Task):
+        """The renderer of the frame a sequence's tile task belongs to (its BVH counted when built)."""
+        frame, _ = frames.frame_of(task.tile)
+        before = self.geometry.builds
+        renderer = frames.renderer(frame)
+        if self.geometry.builds > before:
+            self._count_bvh_build(task.job)
+        return renderer
+
     def _render_tile(self, renderer, grid, task: Task, should_stop, on_pass):
         film = renderer.scene.film
-        result = renderer.render_tile(grid[task.tile], should_stop=should_stop, on_pass=on_pass)
+        # A sequence's task n is tile n % len(grid) of its frame (a still's n is below len(grid)).
+        result = renderer.render_tile(grid[task.tile % len(grid)], should_stop=should_stop, on_pass=on_pass)
 
         def send(keep_trying):
             exr = result.to_exr_bytes(film.width, film.height)

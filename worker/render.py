@@ -45,6 +45,7 @@ if TYPE_CHECKING:
 from .bvh_sharing import BvhShare, SharingStats, build_or_fetch
 from .film import SampleBuffers, TileFilm
 from .integrators import make_integrator
+from .scene_cache import GeometryCache, geometry_key
 from .scene_compile import compile_scene
 from .scene_device import SceneBuffers
 
@@ -70,7 +71,12 @@ class SceneRenderer:
         on_prepare: Callable[[str, int, int], None] | None = None,
         bvh_share: BvhShare | None = None,
         bvh_stats: SharingStats | None = None,
+        geometry_cache: GeometryCache | None = None,
     ):
+        """``geometry_cache``: where a resident BVH of the same geometry content is taken from (a
+        sequence's frames); ``bvh_built`` says whether this renderer made one (built it, or fetched it
+        from ``bvh_share``: worker/bvh_sharing.py). ``on_prepare(phase, step, steps)`` hears each
+        preparation step as it begins."""
         t0 = time.perf_counter()
         # The preparation's steps, reported as they begin (a worker shows its job's
         # `preparing` stage with them): meshes and textures, BVH and upload, programs.
@@ -85,13 +91,22 @@ class SceneRenderer:
         step("bvh", 1, len(PREPARE_STEPS))
         # The BVH builds (in C, without the GIL, on its own threads) while this thread
         # uploads the scene buffers, which need only the compiled scene.
-        with ThreadPoolExecutor(1, thread_name_prefix="clfarm-bvh") as pool:
-            # (or fetches it: a BVH another worker built for the same geometry; worker/bvh_sharing.py)
-            build = pool.submit(build_or_fetch, cs.triangles, cs.spheres, cs.parallelograms, bvh_share, bvh_stats)
+        key = geometry_key(cs.triangles, cs.spheres, cs.parallelograms) if geometry_cache is not None else ""
+        cached = geometry_cache.lookup(key) if geometry_cache is not None else None
+        self.bvh_built = cached is None
+        if cached is not None:
             self.scene_buffers = SceneBuffers(self.device, cs)
-            self.geometry = build.result()
-        self.device_geometry = self.geometry.upload(self.device)
-        self.geometry.drop_host_buffers()  # the device (host memory, on PoCL) has them now
+            self.geometry, self.device_geometry = cached
+        else:
+            with ThreadPoolExecutor(1, thread_name_prefix="clfarm-bvh") as pool:
+                # (or fetches it: a BVH another worker built for the same geometry; worker/bvh_sharing.py)
+                build = pool.submit(build_or_fetch, cs.triangles, cs.spheres, cs.parallelograms, bvh_share, bvh_stats)
+                self.scene_buffers = SceneBuffers(self.device, cs)
+                self.geometry = build.result()
+            self.device_geometry = self.geometry.upload(self.device)
+            self.geometry.drop_host_buffers()  # the device (host memory, on PoCL) has them now
+            if geometry_cache is not None:
+                geometry_cache.put(key, (self.geometry, self.device_geometry))
         self.max_tile = scene.film.tile_size
         # PoCL spends ~0.7 ms per enqueue: passes get at least MIN_PASS_ITEMS samples
         # (32 spp for a 32x32 tile, ~12 ms of the path tracer on one core here), which

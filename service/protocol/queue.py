@@ -16,6 +16,7 @@ Where each concern lives (``service/protocol/``)::
     stats.py                the figures of ``/metrics``
     farm_metrics.py         failures, retries, takeovers, job/assembly/scene-prepare histograms, per-worker rates
     tile_logs.py            the log records of each failed task attempt (GET .../tiles/{n}/log)
+    frames.py               a sequence's frames: frames × tiles as tile tasks, per-frame assembly
     render_cache_index.py   a user's done job by its render key (service.render_cache)
     service/events.py       `AsyncEvents`: a job's event stream read for SSE
 
@@ -69,6 +70,7 @@ from ..jobs import Job, JobList, JobState, TileState
 from .accounting import Accounting
 from .connection import MAX_BLOCK_SECONDS, SOCKET_TIMEOUT, QueueUnavailable, connect
 from .farm_metrics import FarmMetrics
+from .frames import Frames
 from .job_control import JobControl
 from .keys import GROUP
 from .records import job_from
@@ -107,7 +109,7 @@ def _finite_seconds(name: str, value: Any) -> float:
     return v
 
 
-class Queue(Accounting, WorkerRegistration, QueueStats, RenderCacheIndex, JobControl, WorkerControl, FarmMetrics, TileLogs):
+class Queue(Accounting, WorkerRegistration, QueueStats, RenderCacheIndex, JobControl, WorkerControl, FarmMetrics, TileLogs, Frames):
     """The farm's Redis protocol. Thread-safe (redis-py pools connections)."""
 
     def __init__(

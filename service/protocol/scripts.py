@@ -2,7 +2,7 @@
 
 Every change to the queue's state is one of these scripts, so that it is atomic
 and reports itself (an event on the job's stream) in the same step. Every script
-gets the key prefix as ``ARGV[1]``; the prelude binds it (``P``), reads the Redis
+gets the key prefix as ``ARGV[1]``; the prelude (then ``lua/frame_helpers.lua``, a sequence's frames) binds it (``P``), reads the Redis
 clock once (``NOW``, ms) and defines the helpers the scripts share (key names,
 state changes, enqueueing, the queue's heartbeat ``touch``).
 
@@ -22,6 +22,9 @@ from functools import cache
 from importlib import resources
 
 from redis.commands.core import Script
+
+PRELUDES = ("prelude", "frame_helpers")
+"""The files every script starts with, in order (the shared helpers; a sequence's frames)."""
 
 SCRIPT_NAMES = (
     "submit",
@@ -44,6 +47,8 @@ SCRIPT_NAMES = (
     "index_owners",
     "job_control",
     "worker_control",
+    "frame_done",
+    "retry_frame",
 )
 
 
@@ -87,6 +92,8 @@ class Scripts:
     index_owners: Script
     job_control: Script
     worker_control: Script
+    frame_done: Script
+    retry_frame: Script
 
     def __init__(self, client):
         for name in SCRIPT_NAMES:
