@@ -181,11 +181,27 @@ class SceneRenderer:
         tile: Tile,
         should_stop: Callable[[], bool] | None = None,
         on_pass: Callable[[int, int], None] | None = None,
+        samples: tuple[int, int] | None = None,
     ) -> TileResult:
+        """Samples [first, end) of every pixel of the tile (``samples``; default [0, spp)).
+
+        A refine (service/refine.py) renders [old spp, new spp) and adds the result to the
+        stored sums: the samples are keyed by their index, so the sum is the full render's.
+        With ``integrator.noise_threshold`` the tile samples adaptively
+        (worker/adaptive_sampling.py) and ``samples`` must be the default."""
         if tile.width > self.max_tile or tile.height > self.max_tile:
             raise ValueError(f"tile {tile.index} is larger than the film's tile_size {self.max_tile}")
         t0 = time.perf_counter()
-        spp = self.scene.integrator.spp
+        first, end = samples if samples is not None else (0, self.scene.integrator.spp)
+        if not 0 <= first <= end:
+            raise ValueError(f"samples: [{first}, {end}) is not a range of sample indices")
+        if getattr(self.scene.integrator, "noise_threshold", None) is not None:
+            if (first, end) != (0, self.scene.integrator.spp):
+                raise ValueError("samples: an adaptive render takes its own samples (no refine)")
+            from .adaptive_sampling import render_adaptive
+
+            return render_adaptive(self, tile, should_stop, on_pass)
+        spp = end - first
         passes = self.photon_tracer.integ.passes if self.photon_tracer is not None else 1
         total = spp * passes
         region = splat_region(tile, self.scene.film)
@@ -200,14 +216,16 @@ class SceneRenderer:
                     self.device.queue.finish()
                     raise RenderCancelled(f"tile {tile.index} stopped after {done} of {total} samples per pixel")
                 n = min(self.samples_per_pass, spp - pass_done)
-                self.integrator.launch(tile, pass_done, n, self.samples)
+                self.integrator.launch(tile, first + pass_done, n, self.samples)
                 self.film.splat(tile, region, self.samples, n)
                 self.device.queue.finish()
                 pass_done += n
                 done += n
                 if on_pass is not None:
                     on_pass(done, total)
-        return self.film.result(tile, region, samples=tile.pixels * total, seconds=time.perf_counter() - t0)
+        result = self.film.result(tile, region, samples=tile.pixels * total, seconds=time.perf_counter() - t0)
+        result.sample_range = (first, end)
+        return result
 
 
 def render_frame(

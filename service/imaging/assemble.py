@@ -30,6 +30,7 @@ class Image:
     full_width: int
     full_height: int
     coverage: np.ndarray  # (h, w) bool: pixels that some finished tile reached
+    spp: np.ndarray | None = None  # (h, w) float32: samples each pixel took (adaptive sampling varies it)
 
 
 class FilmAccumulator:
@@ -78,4 +79,5 @@ class FilmAccumulator:
             full_width=self.film.width,
             full_height=self.film.height,
             coverage=ok,
+            spp=self.aov_count.astype(np.float32),
         )

@@ -16,6 +16,11 @@ denoised.B`` (Open Image Denoise's result, same type as R G B; the raw
 channels are kept as rendered) and the attribute ``clfarm:denoiser``:
 `write_frame` does both, for the farm's assembly and the in-process render
 alike (service/imaging/denoise.py).
+
+With adaptive sampling (``integrator.noise_threshold``) the frame also has
+``spp``, the samples each pixel took (float32), and the attributes
+``clfarm:noise_threshold`` and ``clfarm:spp_mean``; ``clfarm:spp`` is then the
+most a pixel could take.
 """
 
 from __future__ import annotations
@@ -68,13 +73,27 @@ def write_frame(path: str | os.PathLike, image: Image, scene, render_seconds: fl
 
         denoised = denoise_image(image)
         metadata["clfarm:denoiser"] = denoiser_name()
-    write_exr(path, image, metadata, half=scene.film.half, denoised=denoised)
+    spp = None
+    threshold = getattr(scene.integrator, "noise_threshold", None)
+    if threshold is not None and image.spp is not None:
+        spp = image.spp
+        metadata["clfarm:noise_threshold"] = float(threshold)
+        metadata["clfarm:spp_mean"] = float(spp.mean()) if spp.size else 0.0
+    write_exr(path, image, metadata, half=scene.film.half, denoised=denoised, spp=spp)
 
 
-def write_exr(path: str | os.PathLike, image: Image, metadata: dict, half: bool = False, denoised: np.ndarray | None = None) -> None:
+def write_exr(
+    path: str | os.PathLike,
+    image: Image,
+    metadata: dict,
+    half: bool = False,
+    denoised: np.ndarray | None = None,
+    spp: np.ndarray | None = None,
+) -> None:
     """Write atomically: a temporary file in the same folder, then a rename.
 
-    `denoised` ((h, w, 3), optional) becomes the channels ``denoised.R/G/B``."""
+    `denoised` ((h, w, 3), optional) becomes the channels ``denoised.R/G/B``;
+    `spp` ((h, w), optional) the channel ``spp``."""
     import OpenImageIO as oiio
 
     path = Path(path)
@@ -86,11 +105,15 @@ def write_exr(path: str | os.PathLike, image: Image, metadata: dict, half: bool 
 
         channels += DENOISED_CHANNELS
         layers.append(denoised)
+    if spp is not None:
+        channels += ("spp",)
+        layers.append(spp[..., None])
     px = np.concatenate(layers, axis=-1).astype(np.float32)
     spec = oiio.ImageSpec(w, h, len(channels), oiio.FLOAT)
     spec.channelnames = channels
     if half:
         formats = [oiio.HALF] * 4 + [oiio.FLOAT] * len(AOV_CHANNELS) + ([oiio.HALF] * 3 if denoised is not None else [])
+        formats += [oiio.FLOAT] if spp is not None else []
         spec.channelformats = tuple(formats)
     spec.x, spec.y = image.x0, image.y0
     spec.full_x, spec.full_y = 0, 0

@@ -9,7 +9,9 @@ the tile's own samples; ``aov_count`` is how many samples each pixel took
 
 On the wire and on disk a tile result is a float32 EXR whose data window is
 the region: channels R G B A (Σ f·L, Σ f·α), W (Σ f), Z, N.X N.Y N.Z, albedo.R/G/B
-(AOV sums) and count, plus ``clfarm:*`` attributes naming the tile.
+(AOV sums) and count, plus ``clfarm:*`` attributes naming the tile and
+``clfarm:sample_range`` ("first end": the sample indices it holds, which a
+refine's upload must match; absent in tiles from before refines).
 Channels are read back by name (EXR stores them sorted).
 
 A tile read back is checked (`TileResult.check`): every pixel of every channel
@@ -47,6 +49,7 @@ class TileResult:
     samples: int = 0  # samples taken (tile pixels × spp)
     seconds: float = 0.0  # render time on the worker
     attributes: dict = field(default_factory=dict)
+    sample_range: tuple[int, int] | None = None  # samples [first, end) of every pixel (None: not stated)
 
     def __post_init__(self) -> None:
         rh, rw = self.region.height, self.region.width
@@ -85,6 +88,7 @@ class TileResult:
             "clfarm:tile_window": f"{self.tile.x0} {self.tile.y0} {self.tile.x1} {self.tile.y1}",
             "clfarm:samples": int(self.samples),
             "clfarm:seconds": float(self.seconds),
+            **({"clfarm:sample_range": f"{self.sample_range[0]} {self.sample_range[1]}"} if self.sample_range else {}),
             **self.attributes,
         }.items():
             spec.attribute(k, v)
@@ -137,6 +141,7 @@ class TileResult:
                 aov_count=np.ascontiguousarray(inner[..., ch["count"]]),
                 samples=_attribute(spec, "clfarm:samples", int),
                 seconds=_attribute(spec, "clfarm:seconds", float),
+                sample_range=_sample_range(spec),
             )
             result.check()
             return result
@@ -158,6 +163,20 @@ class TileResult:
     @classmethod
     def from_exr_bytes(cls, data: bytes) -> TileResult:
         return bytes_to_file(data, cls.read_exr, ".exr")
+
+
+def _sample_range(spec) -> tuple[int, int] | None:
+    """``clfarm:sample_range`` as (first, end), None when absent, or ValueError naming it."""
+    raw = spec.getattribute("clfarm:sample_range")
+    if raw is None or raw == "":
+        return None
+    try:
+        first, end = (int(v) for v in str(raw).split())
+    except ValueError:
+        raise ValueError(f"clfarm:sample_range: must be two sample indices 'first end', not {raw!r}") from None
+    if not 0 <= first <= end:
+        raise ValueError(f"clfarm:sample_range: [{first}, {end}) is not a range of sample indices")
+    return first, end
 
 
 def _attribute(spec, name: str, kind: type) -> Any:

@@ -8,6 +8,12 @@ importance sampling (power heuristic), and Russian roulette.
 segment 1, so 1 shows emitters only and 2 is direct lighting.
 Russian roulette starts once a path has ``rr_depth`` segments.
 
+``path`` with ``noise_threshold`` samples adaptively: every 8x8 block of
+pixels (the squares of the film's pixel grid, cut by tile edges) takes
+samples in rounds until the estimated relative error of its pixels is below
+the threshold, at least ``min_spp`` and at most ``spp`` samples per pixel
+(docs/adaptive-sampling.md; the frame EXR gets an ``spp`` channel).
+
 ``volume`` composites the scene's ``volume`` block front to back (see
 `volume`); each of its ``spp`` samples jitters the film position and the
 offset of the first step, and ``jitter: false`` puts every sample at the
@@ -48,6 +54,23 @@ class PathIntegrator(IntegratorBase):
     )
     max_depth: int = Field(default=8, ge=1, description="path segments, camera ray included")
     rr_depth: int = Field(default=5, ge=1, description="segments before Russian roulette starts")
+    noise_threshold: float | None = Field(
+        default=None,
+        gt=0.0,
+        lt=1.0,
+        description="adaptive sampling: each 8x8 pixel block stops once the RMS over its pixels of the estimated relative "
+        "standard error (between sample rounds; relative to the pixel's luminance, or to 0.01 where darker) is at most "
+        "this, e.g. 0.02; spp is then the most samples a pixel takes. null: every pixel takes spp samples",
+    )
+    min_spp: int = Field(
+        default=16, ge=2, description="adaptive sampling: samples every pixel takes before its block may stop (at most spp)"
+    )
+
+    @model_validator(mode="after")
+    def _adaptive_range(self) -> PathIntegrator:
+        if self.noise_threshold is not None and self.min_spp > self.spp:
+            raise ValueError(f"min_spp: {self.min_spp} exceeds spp={self.spp} (the most samples a pixel takes)")
+        return self
 
 
 class PhotonIntegrator(IntegratorBase):
