@@ -384,6 +384,24 @@ def retry(ctx: typer.Context, job: str = typer.Argument(...)):
 
 @app.command()
 @_fail_on_errors
+def refine(
+    ctx: typer.Context,
+    job: str = typer.Argument(...),
+    spp: str = typer.Option(..., "--spp", help="+N: add N samples per pixel; N: refine to N in all"),
+):
+    """Render a done job on to more samples per pixel; only the new samples are rendered (service/refine.py)."""
+    text = spp.strip()
+    if not text.lstrip("+").isdigit():
+        console.print(f"[red]--spp: must be +N (samples to add) or N (the new spp), not {spp!r}[/]", highlight=False)
+        raise typer.Exit(2)
+    with _client(_settings(ctx)) as client:
+        add = int(text) if text.startswith("+") else int(text) - int(client.job(job, tiles=False)["spp"])
+        done = client.refine(job, add)
+        out.print(f"{job} {done['state']}: samples {done['first_sample']} to {done['spp']} per pixel")
+
+
+@app.command()
+@_fail_on_errors
 def workers(ctx: typer.Context, as_json: bool = typer.Option(False, "--json")):
     """The farm's workers and what they are rendering."""
     with _client(_settings(ctx)) as client:

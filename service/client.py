@@ -104,6 +104,10 @@ class FarmClient:
     def retry(self, job_id: str) -> dict:
         return self._json("POST", f"/v1/jobs/{job_id}/retry")
 
+    def refine(self, job_id: str, add_spp: int) -> dict:
+        """Render a done job on by ``add_spp`` samples per pixel (the job, running again)."""
+        return self._json("POST", f"/v1/jobs/{job_id}/refine", json={"add_spp": add_spp})
+
     def delete(self, job_id: str) -> None:
         self._json("DELETE", f"/v1/jobs/{job_id}")
 

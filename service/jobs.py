@@ -101,7 +101,11 @@ class Job(BaseModel):
     scene_sha256: str = Field(description="sha256 of the scene's canonical JSON")
     width: int = Field(description="film width, pixels")
     height: int = Field(description="film height, pixels")
-    spp: int = Field(description="samples per pixel")
+    spp: int = Field(description="samples per pixel (raised by each refine)")
+    refines: int = Field(default=0, description="times the job was refined (POST /v1/jobs/{id}/refine)")
+    first_sample: int = Field(
+        default=0, description="the first sample its current round of tiles renders: 0, or the spp before the last refine"
+    )
     tile_size: int = Field(description="tile edge, pixels")
     counts: TileCounts = Field(description="tiles by state")
     stage: JobStage | None = Field(

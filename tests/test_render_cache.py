@@ -157,3 +157,18 @@ def test_the_key_is_the_scene_and_the_renderer_version():
 
 def render_key_of(d: dict) -> str:
     return render_cache.render_key(validate_scene(d))
+
+
+def test_a_refined_job_answers_its_new_spp_not_its_old_one(farm, alice):
+    """After `POST /v1/jobs/{id}/refine` (service/refine.py) the job is the cache's answer for the refined scene only."""
+    scene = tiny_scene(spp=2, name="refined")
+    first = rendered(farm, alice, scene)
+    r = alice.post(f"/v1/jobs/{first}/refine", json={"add_spp": 2})
+    assert r.status_code == 202 and r.json()["state"] == "running", r.text
+    assert submit(alice, scene).json()["id"] != first  # while it refines: no answer
+    assert wait_done(alice, first) == "done"
+    old = submit(alice, scene)
+    assert old.status_code == 201 and old.json()["cached"] is False and old.json()["id"] != first
+    wait_done(alice, old.json()["id"])
+    new = submit(alice, tiny_scene(spp=4, name="refined"))
+    assert new.status_code == 200 and new.json()["cached"] is True and new.json()["id"] == first

@@ -381,7 +381,10 @@ class Worker:
 
     def _render_tile(self, renderer, grid, task: Task, should_stop, on_pass):
         film = renderer.scene.film
-        result = renderer.render_tile(grid[task.tile], should_stop=should_stop, on_pass=on_pass)
+        # The job's current round: samples [0, spp), or [old spp, new spp) after a refine (service/refine.py).
+        # (None: the job is gone; its upload will be told so.)
+        samples = self._redis(lambda: self.queue.sample_range(task.job))
+        result = renderer.render_tile(grid[task.tile], should_stop=should_stop, on_pass=on_pass, samples=samples)
 
         def send(keep_trying):
             exr = result.to_exr_bytes(film.width, film.height)

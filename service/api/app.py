@@ -44,7 +44,7 @@ from .assembly import Assembler
 from .deps import ApiError, Farm, require_client
 from .redaction import Redactor
 from .request_body import BodyIdleTimeout
-from .routes import assets, dashboard, events, health, jobs, me, metrics, photons, results, workers
+from .routes import assets, dashboard, events, health, jobs, me, metrics, photons, refine, results, workers
 
 log = logging.getLogger("clfarm.api")
 
@@ -179,7 +179,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.farm = farm
     _install_error_handlers(app, Redactor(settings.data))
     app.add_middleware(BodyIdleTimeout, seconds=settings.body_idle_timeout_seconds)
-    for module in (assets, jobs, results, photons, events, workers, health, metrics, me):
+    for module in (assets, jobs, refine, results, photons, events, workers, health, metrics, me):
         app.include_router(module.router)
     app.include_router(jobs.reader_router)
     app.include_router(dashboard.session_router)

@@ -13,6 +13,8 @@ with it.
 
 The preview of a running job keeps one `FilmAccumulator` per job (a few jobs,
 least recently used) and adds only the tiles finished since the last look.
+A refined job's accumulator is per round (keyed by its first sample) and
+starts from the stored sums of the samples before it (`service.refine`).
 
 A failed assembly fails the job with the reason, which clients read: the
 server's paths in it are replaced by ``<path>`` (the log has them).
@@ -25,7 +27,7 @@ import threading
 from collections import OrderedDict
 from concurrent.futures import ThreadPoolExecutor
 
-from .. import __version__, render_cache
+from .. import __version__, refine, render_cache
 from ..imaging.assemble import FilmAccumulator
 from ..imaging.exr import write_frame
 from ..imaging.preview import png_bytes, write_png
@@ -46,7 +48,7 @@ class Assembler:
         self.settings = settings
         self._scenes: OrderedDict[str, Scene] = OrderedDict()
         self._grids: OrderedDict[str, list] = OrderedDict()
-        self._previews: OrderedDict[str, FilmAccumulator] = OrderedDict()
+        self._previews: OrderedDict[tuple[str, int], FilmAccumulator] = OrderedDict()
         self._previews_max = previews
         self._lock = threading.Lock()
         self._preview_lock = threading.Lock()  # one preview build at a time: accumulators are not thread-safe
@@ -89,7 +91,8 @@ class Assembler:
         with self._lock:
             self._scenes.pop(job_id, None)
             self._grids.pop(job_id, None)
-            self._previews.pop(job_id, None)
+            for key in [k for k in self._previews if k[0] == job_id]:
+                self._previews.pop(key)
 
     # -- the final frame --------------------------------------------------------------------
     def finalize_soon(self, job_id: str) -> None:
@@ -110,11 +113,12 @@ class Assembler:
         job = self.queue.get_job(job_id, tiles=False)
         if scene is None or job is None:
             return
+        scene = refine.refined_scene(self.storage, job_id, scene, job)
         missing = []
         with self._preview_lock:
             # Tiles uploaded to this API are in the accumulator already; after a restart
             # (or for tiles another API instance stored) they are read from storage.
-            acc = self._accumulator(job_id, scene)
+            acc = self._accumulator(job_id, scene, job.first_sample)
             for k, tile in enumerate(t for t in tile_grid(scene.film) if t.index not in acc.tiles_added):
                 path = self.storage.tile_path(job_id, tile.index)
                 if not path.is_file():
@@ -138,7 +142,7 @@ class Assembler:
         # GET preview.png assembles one from the tiles, which are kept.
         write_png(self.storage.preview_path(job_id), image)
         with self._lock:
-            self._previews.pop(job_id, None)
+            self._previews.pop((job_id, job.first_sample), None)
 
     def recover(self) -> list[str]:
         """Assemble the jobs whose assembler vanished; returns their ids."""
@@ -153,19 +157,25 @@ class Assembler:
         scene = self.scene(job_id)
         if scene is None:
             return None
+        samples = self.queue.sample_range(job_id)
         with self._preview_lock:
-            acc = self._accumulator(job_id, scene)
+            acc = self._accumulator(job_id, scene, samples[0] if samples else 0)
             for n in self.queue.done_tiles(job_id, total):
                 path = self.storage.tile_path(job_id, n)
                 if n not in acc.tiles_added and path.is_file():
                     acc.add(TileResult.read_exr(path))
             return png_bytes(acc.image())
 
-    def _accumulator(self, job_id: str, scene: Scene) -> FilmAccumulator:
-        """The job's in-memory film (LRU over jobs); the caller holds the preview lock."""
+    def _accumulator(self, job_id: str, scene: Scene, first_sample: int = 0) -> FilmAccumulator:
+        """The in-memory film of the job's round from ``first_sample`` (LRU); the caller holds the preview lock."""
+        key = (job_id, first_sample)
         with self._lock:
-            acc = self._previews.pop(job_id, None) or FilmAccumulator(scene.film)
-            self._previews[job_id] = acc
+            acc = self._previews.pop(key, None)
+        if acc is None:
+            acc = FilmAccumulator(scene.film)
+            refine.load_base(acc, self.storage, job_id, first_sample)
+        with self._lock:
+            self._previews[key] = acc
             while len(self._previews) > self._previews_max:
                 self._previews.popitem(last=False)
         return acc
@@ -175,8 +185,9 @@ class Assembler:
         at the end only divides and writes (and live previews need not re-read it)."""
         scene = self.scene(job_id)
         if scene is not None:
+            first = result.sample_range[0] if result.sample_range else 0
             with self._preview_lock:
-                self._accumulator(job_id, scene).add(result)
+                self._accumulator(job_id, scene, first).add(result)
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=False)

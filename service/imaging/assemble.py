@@ -15,6 +15,7 @@ import numpy as np
 
 from ..protocol.tile_result import TileResult
 from ..scene.film import Film
+from ..scene.tiles import Tile
 
 
 @dataclass
@@ -58,6 +59,29 @@ class FilmAccumulator:
         self.aov_sum[ty : ty + r.tile.height, tx : tx + r.tile.width] += r.aov_sum
         self.aov_count[ty : ty + r.tile.height, tx : tx + r.tile.width] += r.aov_count
         self.tiles_added.add(r.tile.index)
+
+    def add_base(self, r: TileResult) -> None:
+        """Stored sums of the whole window (`as_result`, e.g. a refined job's earlier samples): added as they are."""
+        if (r.region.x0, r.region.y0, r.region.width, r.region.height) != (self.x0, self.y0, self.w, self.h) or r.tile != r.region:
+            raise ValueError("film sums: they do not cover the film window")
+        self.sum_wl += r.sum_wl
+        self.sum_w += r.sum_w
+        self.aov_sum += r.aov_sum
+        self.aov_count += r.aov_count
+
+    def as_result(self, sample_range: tuple[int, int] | None = None) -> TileResult:
+        """The sums so far as one result over the whole window (float32), to store and `add_base` later."""
+        window = Tile(0, self.x0, self.y0, self.x0 + self.w, self.y0 + self.h)
+        f32 = np.float32
+        return TileResult(
+            window,
+            window,
+            self.sum_wl.astype(f32),
+            self.sum_w.astype(f32),
+            self.aov_sum.astype(f32),
+            self.aov_count.astype(f32),
+            sample_range=sample_range,
+        )
 
     def image(self) -> Image:
         ok = self.sum_w > 0.0

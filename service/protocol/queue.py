@@ -15,6 +15,7 @@ Where each concern lives (``service/protocol/``)::
     accounting.py           per-client counts, per-user job index, asset owners, session key
     stats.py                the figures of ``/metrics``
     render_cache_index.py   a user's done job by its render key (service.render_cache)
+    refine.py               a done job's next samples (service.refine), a job's sample range
     service/events.py       `AsyncEvents`: a job's event stream read for SSE
 
 A new operation goes in the module of its concern (a new script: a ``.lua``
@@ -68,6 +69,7 @@ from .accounting import Accounting
 from .connection import MAX_BLOCK_SECONDS, SOCKET_TIMEOUT, QueueUnavailable, connect
 from .keys import GROUP
 from .records import job_from
+from .refine import RefineQueue
 from .render_cache_index import RenderCacheIndex
 from .scripts import Scripts
 from .stats import TILE_SECONDS_BUCKETS, QueueStats
@@ -101,7 +103,7 @@ def _finite_seconds(name: str, value: Any) -> float:
     return v
 
 
-class Queue(Accounting, WorkerRegistration, QueueStats, RenderCacheIndex):
+class Queue(Accounting, WorkerRegistration, QueueStats, RenderCacheIndex, RefineQueue):
     """The farm's Redis protocol. Thread-safe (redis-py pools connections)."""
 
     def __init__(

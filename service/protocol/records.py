@@ -68,6 +68,8 @@ def job_from(h: dict, log: list[str], blocklist: list[str], tiles_hash: dict | N
         width=int(h.get("width", 0)),
         height=int(h.get("height", 0)),
         spp=int(h.get("spp", 0)),
+        refines=int(h.get("refines", 0)),
+        first_sample=int(h.get("first_sample", 0)),
         tile_size=int(h.get("tile_size", 0)),
         counts=counts,
         stage=h.get("stage") or None,

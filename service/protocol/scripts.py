@@ -42,6 +42,7 @@ SCRIPT_NAMES = (
     "owned_count",
     "own",
     "index_owners",
+    "refine",
 )
 
 
@@ -79,6 +80,7 @@ class Scripts:
     owned_count: Script
     own: Script
     index_owners: Script
+    refine: Script
 
     def __init__(self, client):
         for name in SCRIPT_NAMES:

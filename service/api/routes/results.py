@@ -16,6 +16,7 @@ from fastapi import APIRouter, Depends, Path, Query, Request, Response
 from fastapi.responses import FileResponse
 from pydantic import BaseModel, Field
 
+from ... import refine
 from ...jobs import JobState
 from ...protocol.tile_result import TileResult
 from ...scene.tiles import splat_region
@@ -116,6 +117,9 @@ def _store_tile(farm: Farm, job_id: str, tile: int, fence: str, worker: str, dat
         raise ApiError(422, f"body: not a tile result EXR: {e}") from None
     if result.tile != expected or result.region != splat_region(expected, scene.film):
         raise ApiError(422, f"body: the EXR holds tile {result.tile}, not tile {tile} ({expected})")
+    wrong_samples = refine.check_tile_samples(farm.queue, job_id, result)
+    if wrong_samples:  # rendered for another round of a refined job
+        raise ApiError(409, f"body: {wrong_samples}")
     # Written before the fence is re-checked atomically: a stale writer can only
     # replace the file with identical bytes (the RNG is keyed by pixel and sample).
     farm.storage.put_tile(job_id, tile, data)

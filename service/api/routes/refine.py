@@ -1,0 +1,40 @@
+"""Refine a finished render: ``POST /v1/jobs/{id}/refine`` with ``{"add_spp": N}`` (see `service.refine`).
+
+202: the job is ``running`` again when the reply comes (the reply is the job),
+its tiles rendering samples [spp, spp + N). 409 with the reason: the job is
+not done, or its integrator cannot refine (photon mapping, adaptive sampling).
+422 naming ``add_spp``: not a whole number >= 1, or past the ``max_spp`` limit.
+"""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends
+from pydantic import BaseModel, ConfigDict, Field
+
+from ... import refine
+from ...jobs import Job
+from ...users import User
+from ..deps import ApiError, Farm, check_job_owner, current_user, error_responses, get_farm, require_client
+from .jobs import JobPath, _job_or_404
+
+router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(require_client)])
+
+
+class RefineRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    add_spp: int = Field(ge=1, description="samples per pixel to add: the job renders samples [spp, spp + add_spp) of every pixel")
+
+
+@router.post("/{job_id}/refine", status_code=202, response_model=Job, responses=error_responses(401, 404, 409, 422, 503))
+def refine_job(req: RefineRequest, job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)) -> Job:
+    """Render a done job on to more samples per pixel, adding them to its stored sums (only the new samples are rendered)."""
+    check_job_owner(farm, user, job_id)
+    job = _job_or_404(farm, job_id, tiles=False)
+    try:
+        refine.refine(farm.queue, farm.storage, farm.settings.limits, job, req.add_spp)
+    except refine.RefineRefused as e:
+        raise ApiError(e.status, e.detail, e.errors or None) from None
+    farm.assembler.forget(job_id)  # this instance's parsed scene has the old spp
+    farm.queue.own(job_id)  # queued again: it counts against its client's limit
+    return _job_or_404(farm, job_id, tiles=False)
