@@ -589,6 +589,75 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
           description: Service Unavailable
+  /v1/jobs/{job_id}/refine:
+    post:
+      tags:
+      - jobs
+      summary: Refine Job
+      description: Render a done job on to more samples per pixel, adding them to its stored sums (only the new samples are
+        rendered).
+      operationId: refine_job_v1_jobs__job_id__refine_post
+      security:
+      - clientToken: []
+      parameters:
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-z]{6,32}$
+          description: job id
+          title: Job Id
+        description: job id
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/RefineRequest'
+      responses:
+        '202':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Job'
+        '401':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unauthorized
+        '403':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Forbidden
+        '404':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Not Found
+        '409':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Conflict
+        '422':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Unprocessable Entity
+        '503':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+          description: Service Unavailable
   /v1/jobs/{job_id}/image.exr:
     get:
       tags:
@@ -1491,7 +1560,17 @@ components:
         spp:
           type: integer
           title: Spp
-          description: samples per pixel
+          description: samples per pixel (raised by each refine)
+        refines:
+          type: integer
+          title: Refines
+          description: times the job was refined (POST /v1/jobs/{id}/refine)
+          default: 0
+        first_sample:
+          type: integer
+          title: First Sample
+          description: 'the first sample its current round of tiles renders: 0, or the spp before the last refine'
+          default: 0
         tile_size:
           type: integer
           title: Tile Size
@@ -1736,6 +1815,18 @@ components:
       - chunk
       title: PhotonTaskInfo
       description: 'A photon task: photons [first, first + count) of pass ``pass_index``, the ``chunk``-th of the pass.'
+    RefineRequest:
+      properties:
+        add_spp:
+          type: integer
+          minimum: 1.0
+          title: Add Spp
+          description: 'samples per pixel to add: the job renders samples [spp, spp + add_spp) of every pixel'
+      additionalProperties: false
+      type: object
+      required:
+      - add_spp
+      title: RefineRequest
     Session:
       properties:
         auth:
@@ -4254,6 +4345,23 @@ components:
           description: segments before Russian roulette starts
           minimum: 1
           title: Rr Depth
+          type: integer
+        noise_threshold:
+          anyOf:
+          - exclusiveMaximum: 1.0
+            exclusiveMinimum: 0.0
+            type: number
+          - type: 'null'
+          default: null
+          description: 'adaptive sampling: each 8x8 pixel block stops once the RMS over its pixels of the estimated relative
+            standard error (between sample rounds; relative to the pixel''s luminance, or to 0.01 where darker) is at most
+            this, e.g. 0.02; spp is then the most samples a pixel takes. null: every pixel takes spp samples'
+          title: Noise Threshold
+        min_spp:
+          default: 16
+          description: 'adaptive sampling: samples every pixel takes before its block may stop (at most spp)'
+          minimum: 2
+          title: Min Spp
           type: integer
       title: PathIntegrator
       type: object
