@@ -45,8 +45,17 @@ def render(d: dict):
 
 
 def rel_error(image, reference) -> float:
+    """RMS over the image of the relative luminance error."""
     y, ref = image.rgba[..., :3] @ LUMA, reference.rgba[..., :3] @ LUMA
     return float(np.sqrt(np.mean(((y - ref) / np.maximum(ref, RELATIVE_FLOOR)) ** 2)))
+
+
+def worst_block(image, reference, block: int = 8) -> float:
+    """The largest over 8x8 blocks of their RMS relative luminance error (what the threshold bounds)."""
+    y, ref = image.rgba[..., :3] @ LUMA, reference.rgba[..., :3] @ LUMA
+    rel = ((y - ref) / np.maximum(ref, RELATIVE_FLOOR)) ** 2
+    h, w = rel.shape
+    return float(np.sqrt(rel[: h // block * block, : w // block * block].reshape(h // block, block, w // block, block).mean(axis=(1, 3))).max())
 
 
 def main() -> None:
@@ -59,29 +68,30 @@ def main() -> None:
     t0 = time.perf_counter()
     reference, _ = render(scene(a.size, a.reference_spp, seed=12345))
     adaptive, ad_seconds = render(scene(a.size, a.max_spp, seed=1, threshold=a.threshold))
-    ad_error, ad_spp = rel_error(adaptive, reference), float(adaptive.spp.mean())
+    ad_error, ad_spp, ad_worst = rel_error(adaptive, reference), float(adaptive.spp.mean()), worst_block(adaptive, reference)
     print(f"Cornell box {a.size}x{a.size}, reference {a.reference_spp} spp ({time.perf_counter() - t0:.1f} s)")
     print(
         f"adaptive  threshold {a.threshold}: mean {ad_spp:.1f} spp (min {adaptive.spp.min():.0f}, max {adaptive.spp.max():.0f}),"
-        f" error {ad_error:.4f}, {ad_seconds:.2f} s"
+        f" error {ad_error:.4f}, worst block {ad_worst:.4f}, {ad_seconds:.2f} s"
     )
-    uniform: list[tuple[int, float]] = []
+    uniform: list[tuple[int, float, float]] = []
     spp = 16
     while spp <= a.max_spp:
         image, seconds = render(scene(a.size, spp, seed=1))
-        uniform.append((spp, rel_error(image, reference)))
-        print(f"uniform   {spp:5d} spp: error {uniform[-1][1]:.4f}, {seconds:.2f} s")
-        if uniform[-1][1] < ad_error:
+        uniform.append((spp, rel_error(image, reference), worst_block(image, reference)))
+        print(f"uniform   {spp:5d} spp: error {uniform[-1][1]:.4f}, worst block {uniform[-1][2]:.4f}, {seconds:.2f} s")
+        if uniform[-1][1] < ad_error and uniform[-1][2] < ad_worst:
             break
         spp *= 2
-    if len(uniform) < 2 or uniform[-1][1] >= ad_error:
-        print("the uniform renders did not bracket the adaptive error: change --max-spp or --threshold")
-        return
-    (s0, e0), (s1, e1) = uniform[-2], uniform[-1]
-    # log-log interpolation: error ~ spp^slope
-    slope = (math.log(e1) - math.log(e0)) / (math.log(s1) - math.log(s0))
-    equal = s0 * math.exp((math.log(ad_error) - math.log(e0)) / slope)
-    print(f"uniform spp of equal error: {equal:.1f}; adaptive takes {ad_spp / equal:.2f} of its samples (saves {1 - ad_spp / equal:.0%})")
+    for name, k, target in (("RMS error", 1, ad_error), ("worst-block error", 2, ad_worst)):
+        below = [i for i, u in enumerate(uniform) if u[k] < target]
+        if not below or below[0] == 0:
+            print(f"{name}: the uniform renders did not bracket the adaptive one's; change --max-spp or --threshold")
+            continue
+        (s0, *e0), (s1, *e1) = uniform[below[0] - 1], uniform[below[0]]
+        slope = (math.log(e1[k - 1]) - math.log(e0[k - 1])) / (math.log(s1) - math.log(s0))  # error ~ spp^slope
+        equal = s0 * math.exp((math.log(target) - math.log(e0[k - 1])) / slope)
+        print(f"equal {name}: uniform {equal:.1f} spp; adaptive takes {ad_spp / equal:.2f} of its samples (saves {1 - ad_spp / equal:.0%})")
 
 
 if __name__ == "__main__":

@@ -41,6 +41,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from service.protocol.tile_result import TileResult
+from service.scene.integrator import PathIntegrator
 from service.scene.tiles import Tile, splat_region
 
 if TYPE_CHECKING:
@@ -153,6 +154,8 @@ def render_adaptive(
 
     t0 = time.perf_counter()
     integ = renderer.scene.integrator
+    if not isinstance(integ, PathIntegrator) or integ.noise_threshold is None:
+        raise ValueError("integrator.noise_threshold: adaptive sampling is a setting of the path integrator")
     threshold = float(integ.noise_threshold)
     spp, min_spp = integ.spp, min(integ.min_spp, integ.spp)
     first = max(1, math.ceil(min_spp / 2))
