@@ -55,7 +55,8 @@ def worst_block(image, reference, block: int = 8) -> float:
     y, ref = image.rgba[..., :3] @ LUMA, reference.rgba[..., :3] @ LUMA
     rel = ((y - ref) / np.maximum(ref, RELATIVE_FLOOR)) ** 2
     h, w = rel.shape
-    return float(np.sqrt(rel[: h // block * block, : w // block * block].reshape(h // block, block, w // block, block).mean(axis=(1, 3))).max())
+    rel = rel[: h // block * block, : w // block * block].reshape(h // block, block, w // block, block)
+    return float(np.sqrt(rel.mean(axis=(1, 3))).max())
 
 
 def main() -> None:
