@@ -24,6 +24,16 @@ low-discrepancy sequence, whose union converges faster than independent
 rounds would: the estimate is then conservative (the error is over-, not
 under-estimated).
 
+*Density*: a block's filter sums (Σ f·L, Σ f) are scaled to ``spp`` samples
+per pixel before they join the tile's. A pixel near a block edge gathers
+samples of its neighbour blocks through the filter; unscaled, a block that
+took more samples would outweigh its neighbour there, and the pixel's value
+(Σ f·L / Σ f) would lean towards the denser block's radiance: a visible bias
+along bright edges (a light's rim next to a dark ceiling). Scaled, every block
+weighs as if all took ``spp`` samples, and the image converges to the uniform
+render's. The AOV sums and ``aov_count`` (each pixel's own samples) stay as
+taken.
+
 Determinism: a block's rounds depend only on its own samples, which the
 counter-based RNG fixes, and each round is launched in chunks of a fixed size
 (``CHUNK_ITEMS`` samples, not the worker's ``samples_per_pass``), so every
@@ -124,6 +134,13 @@ class TileSums:
         self.aov_count[ty : ty + r.tile.height, tx : tx + r.tile.width] += r.aov_count
         self.samples += r.samples
 
+    def at_density(self, spp: int, taken: int) -> TileResult:
+        """The filter sums scaled from ``taken`` to ``spp`` samples per pixel (the AOV sums and counts as taken)."""
+        scale = np.float32(spp / taken)
+        return TileResult(
+            self.tile, self.region, self.sum_wl * scale, self.sum_w * scale, self.aov_sum, self.aov_count, self.samples, 0.0
+        )
+
     def result(self, seconds: float) -> TileResult:
         return TileResult(self.tile, self.region, self.sum_wl, self.sum_w, self.aov_sum, self.aov_count, self.samples, seconds)
 
@@ -166,13 +183,14 @@ def render_adaptive(
         region = splat_region(block, film)
         oy, ox = block.y0 - region.y0, block.x0 - region.x0
         estimate = BlockError((block.height, block.width))
+        own = TileSums(block, region)
         done = 0
         n = min(first, spp)
         while n > 0:
             if should_stop is not None and should_stop():
                 raise RenderCancelled(f"tile {tile.index} stopped in block {b} of {len(blocks)}")
             res = _render_round(renderer, block, region, done, n)
-            sums.add(res)
+            own.add(res)
             inner = (slice(oy, oy + block.height), slice(ox, ox + block.width))
             estimate.add(res.sum_wl[inner], res.sum_w[inner], n)
             done += n
@@ -180,6 +198,7 @@ def render_adaptive(
             if done >= spp or (done >= min_spp and error <= threshold):
                 break
             n = next_round(done, error, threshold, first, spp)
+        sums.add(own.at_density(spp, done))
         if on_pass is not None:
             on_pass(b + 1, len(blocks))
     result = sums.result(time.perf_counter() - t0)
