@@ -75,11 +75,11 @@ def test_tiled_equals_untiled_and_runs_repeat():
     assert (tiled.rgba == again.rgba).all()
 
 
-def test_the_frame_exr_has_the_spp_map(tmp_path):
+def test_the_frame_exr_has_the_spp_map(renders, tmp_path):
     from service.imaging.exr import read_exr, write_frame
 
     scene = validate_scene(adaptive())
-    image = render_in_process(adaptive())
+    image, _ = renders
     write_frame(tmp_path / "f.exr", image, scene, 1.0, "test")
     channels, attrs = read_exr(tmp_path / "f.exr")
     assert (channels["spp"] == image.spp).all()
@@ -116,3 +116,29 @@ def test_bad_settings_name_the_field(update, field):
     s["integrator"].update(update)
     with pytest.raises(SceneError, match=field):
         validate_scene(s)
+
+
+def bright_edge(spp: int, seed: int, threshold: float | None = None) -> dict:
+    """An emitter's edges cutting blocks over black, through a wide filter: blocks of very different spp side by side."""
+    s = {
+        "name": "edge",
+        "camera": {"eye": [0, 0, 3], "target": [0, 0, 0], "fov": 40},
+        "film": {"width": 32, "height": 32, "tile_size": 16, "filter": {"type": "gaussian", "radius": 2.0, "sigma": 0.5}},
+        "integrator": {"type": "path", "spp": spp, "max_depth": 2, "seed": seed},
+        "materials": {},
+        "lights": [],
+        "shapes": [{"type": "rectangle", "emission": [20, 20, 20], "transform": [{"scale": 0.45}, {"translate": [0.13, 0.07, 0]}]}],
+    }
+    if threshold is not None:
+        s["integrator"].update(noise_threshold=threshold, min_spp=8)
+    return s
+
+
+def test_a_denser_block_does_not_outweigh_its_neighbour_at_a_bright_edge():
+    """Each block's filter sums count at spp samples per pixel: unscaled, the border pixels of an edge block (many
+    samples) beside the emitter's inside (few) lean to the edge block's radiance (block errors of 0.6 here)."""
+    reference = render_in_process(bright_edge(4096, seed=9))
+    image = render_in_process(bright_edge(MAX_SPP, seed=1, threshold=0.05))
+    spp = image.spp.reshape(4, BLOCK, 4, BLOCK)[:, 0, :, 0]
+    assert spp.max() >= 4 * spp.min(), spp  # the case: neighbours of very different spp
+    assert block_errors(image, reference).max() <= 1.5 * 0.05, (block_errors(image, reference), spp)

@@ -137,9 +137,7 @@ class TileSums:
     def at_density(self, spp: int, taken: int) -> TileResult:
         """The filter sums scaled from ``taken`` to ``spp`` samples per pixel (the AOV sums and counts as taken)."""
         scale = np.float32(spp / taken)
-        return TileResult(
-            self.tile, self.region, self.sum_wl * scale, self.sum_w * scale, self.aov_sum, self.aov_count, self.samples, 0.0
-        )
+        return TileResult(self.tile, self.region, self.sum_wl * scale, self.sum_w * scale, self.aov_sum, self.aov_count, self.samples, 0.0)
 
     def result(self, seconds: float) -> TileResult:
         return TileResult(self.tile, self.region, self.sum_wl, self.sum_w, self.aov_sum, self.aov_count, self.samples, seconds)
