@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 
+import pytest
 from farm_fixtures import assert_same_image, render_in_process, shared_farm, slow_spp, tiny_scene  # noqa: F401
 
 
@@ -71,3 +72,19 @@ def test_higher_priority_jobs_render_first(shared_farm):
     assert b["done_at"] < a["done_at"], "the high-priority job jumped the queue"
     first_high = min(t["started_at"] for t in b["tiles"])
     assert sum(t["started_at"] > first_high for t in a["tiles"]) >= 8, "low-priority tiles waited for the high job"
+
+
+def test_an_adaptive_job_through_the_farm_equals_the_in_process_render(shared_farm, tmp_path):
+    """Adaptive sampling (worker/adaptive_sampling.py) makes the same stopping decisions on any worker."""
+    from service.imaging.exr import read_exr
+
+    scene = tiny_scene(width=32, height=32, tile=16, spp=256, seed=8)
+    scene["integrator"].update(noise_threshold=0.1, min_spp=8)
+    jid = shared_farm.client.submit(scene)["id"]
+    assert shared_farm.wait_job(jid)["state"] == "done"
+    shared_farm.client.fetch_image(jid, tmp_path / "a.exr")
+    reference = render_in_process(scene)
+    assert_same_image(tmp_path / "a.exr", reference)
+    channels, attrs = read_exr(tmp_path / "a.exr")
+    assert (channels["spp"] == reference.spp).all() and reference.spp.min() < reference.spp.max()
+    assert attrs["clfarm:noise_threshold"] == pytest.approx(0.1)
