@@ -18,7 +18,7 @@ import pytest
 
 from service import render_cache
 from service.scene import validate_scene
-from tests.farm_fixtures import REPO, start_farm, tiny_scene
+from tests.farm_fixtures import REPO, assert_same_image, render_in_process, start_farm, tiny_scene
 from tests.test_users import ALICE, BOB, DEFAULT, WORKER, http, tokens_toml
 
 MESH_A = b"v -1 0 -1\nv 1 0 -1\nv 0 1.5 -1\nf 1 2 3\n"
@@ -159,7 +159,7 @@ def render_key_of(d: dict) -> str:
     return render_cache.render_key(validate_scene(d))
 
 
-def test_a_refined_job_answers_its_new_spp_not_its_old_one(farm, alice):
+def test_a_refined_job_answers_its_new_spp_not_its_old_one(farm, alice, tmp_path):
     """After `POST /v1/jobs/{id}/refine` (service/refine.py) the job is the cache's answer for the refined scene only."""
     scene = tiny_scene(spp=2, name="refined")
     first = rendered(farm, alice, scene)
@@ -172,3 +172,11 @@ def test_a_refined_job_answers_its_new_spp_not_its_old_one(farm, alice):
     wait_done(alice, old.json()["id"])
     new = submit(alice, tiny_scene(spp=4, name="refined"))
     assert new.status_code == 200 and new.json()["cached"] is True and new.json()["id"] == first
+    # Refined again, from the CLI (N: the new spp in all): the stored sums of [0, 4) and samples [4, 8).
+    env_args = [sys.executable, "-m", "service.cli", "--url", farm.url, "--token", ALICE]
+    cli = subprocess.run([*env_args, "refine", first, "--spp", "8"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert cli.returncode == 0 and cli.stdout.split() == [first, "running:", "samples", "4", "to", "8", "per", "pixel"], cli
+    assert wait_done(alice, first) == "done" and alice.get(f"/v1/jobs/{first}").json()["refines"] == 2
+    image = tmp_path / "refined.exr"
+    image.write_bytes(alice.get(f"/v1/jobs/{first}/image.exr").content)
+    assert_same_image(image, render_in_process(tiny_scene(spp=8, name="refined")))
