@@ -44,7 +44,7 @@ def _named(which: str, index: int) -> bool:
     return which == "all" or str(index) in which.split(",")
 
 
-def _faulty(self, tile, should_stop=None, on_pass=None):
+def _faulty(self, tile, should_stop=None, on_pass=None, samples=None):
     if _named(_hang, tile.index):
         log.warning("tile %d: hanging on purpose", tile.index)
         time.sleep(3600)
@@ -60,7 +60,7 @@ def _faulty(self, tile, should_stop=None, on_pass=None):
         raise RuntimeError(f"injected fault in tile {tile.index}")
     if _tile_sleep:
         time.sleep(_tile_sleep)
-    return _real(self, tile, should_stop, on_pass)
+    return _real(self, tile, should_stop, on_pass, samples)
 
 
 def _slow_upload(self, *args, **kwargs):
