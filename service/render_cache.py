@@ -59,4 +59,5 @@ def lookup(queue: Queue, storage: Storage, owner: str, key: str) -> Job | None:
 def remember(queue: Queue, scene: Scene, job: Job) -> None:
     """Record a job that has just become done (the assembly calls it after writing the image)."""
     if job.owner:
+        queue.forget_render(job.id)  # a refined job's entry for its earlier spp, should one have come back
         queue.remember_render(job.owner, render_key(scene), job.id)
