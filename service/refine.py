@@ -35,6 +35,8 @@ own sample count, so there is no common next sample).
 
 from __future__ import annotations
 
+import os
+import secrets
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -100,7 +102,14 @@ def load_base(acc: FilmAccumulator, storage: Storage, job_id: str, first_sample:
 
 
 def store_sums(storage: Storage, job_id: str, scene: Scene, first_sample: int, spp: int) -> None:
-    """Write the sums of samples [0, spp): those of [0, first_sample) plus the job's tiles."""
+    """Write the sums of samples [0, spp): those of [0, first_sample) plus the job's tiles.
+
+    Written once: spp only grows, so the file of a given spp never changes, and a
+    second writer (a racing refine, which may read tiles that the winner's round has
+    already replaced) must not replace it: the file is linked into place only if absent."""
+    target = film_sums_path(storage, job_id, spp)
+    if target.is_file():
+        return
     acc = FilmAccumulator(scene.film)
     load_base(acc, storage, job_id, first_sample)
     for tile in tile_grid(scene.film):
@@ -109,7 +118,14 @@ def store_sums(storage: Storage, job_id: str, scene: Scene, first_sample: int, s
             raise RefineRefused(409, f"job {job_id}: the result of tile {tile.index} is missing from storage; cannot refine")
         acc.add(TileResult.read_exr(path))
     film = scene.film
-    write_atomic(film_sums_path(storage, job_id, spp), acc.as_result((0, spp)).to_exr_bytes(film.width, film.height))
+    tmp = target.with_name(f".{target.name}.{secrets.token_hex(6)}")
+    write_atomic(tmp, acc.as_result((0, spp)).to_exr_bytes(film.width, film.height))
+    try:
+        os.link(tmp, target)
+    except FileExistsError:
+        pass  # another refine stored them first (from the tiles of the round before)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def check_add_spp(add: int, spp: int, limits: Limits) -> None:
