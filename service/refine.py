@@ -12,8 +12,7 @@ The steps, each safe to repeat:
 1. the sums of samples [0, S) (Σ f·L, Σ f, the AOV sums and counts over the
    film window: the stored sums of an earlier refine plus the job's tiles) are
    written to ``film/S.exr`` in the job's folder (a whole-window tile-result
-   EXR: `film_sums_path`); written again by a repeated or racing refine, it has
-   the same content;
+   EXR: `film_sums_path`), once: a repeated or racing refine finds it there;
 2. one atomic queue step (`service.protocol.refine`) takes the job from done
    to running, with ``spp`` S + N and ``first_sample`` S, and queues every
    tile again; a racing refine of the same job finds the spp changed (409);
