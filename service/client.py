@@ -112,6 +112,10 @@ class FarmClient:
         """The failed attempts of a tile, each with what its worker logged (GET /v1/jobs/{id}/tiles/{n}/log)."""
         return self._json("GET", f"/v1/jobs/{job_id}/tiles/{tile}/log")
 
+    def refine(self, job_id: str, add_spp: int) -> dict:
+        """Render a done job on by ``add_spp`` samples per pixel (the job, running again)."""
+        return self._json("POST", f"/v1/jobs/{job_id}/refine", json={"add_spp": add_spp})
+
     def delete(self, job_id: str) -> None:
         self._json("DELETE", f"/v1/jobs/{job_id}")
 

@@ -51,7 +51,7 @@ class FrameAssembly:
     _lock: threading.Lock
     _preview_lock: threading.Lock
     _pool: ThreadPoolExecutor
-    _previews: OrderedDict[str, FilmAccumulator]
+    _previews: OrderedDict[tuple[str, int], FilmAccumulator]
 
     def scene(self, job_id: str) -> Scene | None:
         raise NotImplementedError
@@ -59,7 +59,7 @@ class FrameAssembly:
     def tiles(self, job_id: str) -> list | None:
         raise NotImplementedError
 
-    def _accumulator(self, job_id: str, scene: Scene) -> FilmAccumulator:
+    def _accumulator(self, job_id: str, scene: Scene, first_sample: int = 0) -> FilmAccumulator:
         raise NotImplementedError
 
     def frame_tiles(self, job_id: str) -> int:
@@ -110,7 +110,7 @@ class FrameAssembly:
         write_png(self.storage.frame_preview_path(job_id, frame), image)
         self.queue.frame_done(job_id, index)
         with self._lock:
-            self._previews.pop(accumulator_key(job_id, index), None)
+            self._previews.pop((accumulator_key(job_id, index), 0), None)
         return []
 
     def _frame_scene(self, scene: Scene, frame: int) -> Scene:

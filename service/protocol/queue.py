@@ -18,6 +18,7 @@ Where each concern lives (``service/protocol/``)::
     tile_logs.py            the log records of each failed task attempt (GET .../tiles/{n}/log)
     frames.py               a sequence's frames: frames × tiles as tile tasks, per-frame assembly
     render_cache_index.py   a user's done job by its render key (service.render_cache)
+    refine.py               a done job's next samples (service.refine), a job's sample range
     service/events.py       `AsyncEvents`: a job's event stream read for SSE
 
 A new operation goes in the module of its concern (a new script: a ``.lua``
@@ -74,6 +75,7 @@ from .frames import Frames
 from .job_control import JobControl
 from .keys import GROUP
 from .records import job_from
+from .refine import RefineQueue
 from .render_cache_index import RenderCacheIndex
 from .scripts import Scripts
 from .stats import TILE_SECONDS_BUCKETS, QueueStats
@@ -109,7 +111,9 @@ def _finite_seconds(name: str, value: Any) -> float:
     return v
 
 
-class Queue(Accounting, WorkerRegistration, QueueStats, RenderCacheIndex, JobControl, WorkerControl, FarmMetrics, TileLogs, Frames):
+class Queue(
+    Accounting, WorkerRegistration, QueueStats, RenderCacheIndex, JobControl, WorkerControl, FarmMetrics, TileLogs, Frames, RefineQueue
+):
     """The farm's Redis protocol. Thread-safe (redis-py pools connections)."""
 
     def __init__(

@@ -49,6 +49,7 @@ SCRIPT_NAMES = (
     "worker_control",
     "frame_done",
     "retry_frame",
+    "refine",
 )
 
 
@@ -94,6 +95,7 @@ class Scripts:
     worker_control: Script
     frame_done: Script
     retry_frame: Script
+    refine: Script
 
     def __init__(self, client):
         for name in SCRIPT_NAMES:
