@@ -83,9 +83,11 @@ def find_parallelograms(triangles: np.ndarray, candidates: np.ndarray | None = N
 
 class GeometryArgs(list):
     """The kernel arguments of GEOMETRY_PARAMS (a list), with ``n_primitives``: how many
-    primitives the BVH holds (parallelograms count once, as their ray tests do)."""
+    primitives the BVH holds (parallelograms count once, as their ray tests do), and
+    ``build_options``: what a program that reads them must be built with."""
 
     n_primitives: int = 0
+    build_options: tuple[str, ...] = ()
 
 
 @dataclass
@@ -185,7 +187,9 @@ class GeometryBuffers:
         self.bvh.nodes = self.bvh.prims = np.zeros(0, np.float32)
         self.host_dropped = True
 
-    def upload(self, device) -> DeviceGeometry:
+    def upload(self, device, masks: np.ndarray | None = None) -> DeviceGeometry:
+        """The BVH on the device; `masks` the scene's alpha masks (worker/alpha_masks.py), read
+        only by programs built with -DGEOM_ALPHA_MASKS (`alpha_mask_options`)."""
         import pyopencl as cl
 
         if self.host_dropped:
@@ -199,11 +203,14 @@ class GeometryBuffers:
         prims = self.bvh.prims if self.bvh.prims.size else _DUMMY
         nb = cl.Buffer(device.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=nodes)
         pb = cl.Buffer(device.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=prims)
+        mask_data = np.ascontiguousarray(masks, np.float32) if masks is not None and masks.size else _DUMMY
+        mb = cl.Buffer(device.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=mask_data)
         args = GeometryArgs(
             GEOMETRY_PARAMS.bind(
                 {
                     "nodes": nb,
                     "prims": pb,
+                    "masks": mb,
                     "root": np.int32(self.bvh.root),
                     "n_triangles": np.int32(self.n_triangles),
                     "n_spheres": np.int32(self.n_spheres),
@@ -211,13 +218,14 @@ class GeometryBuffers:
             )
         )
         args.n_primitives = self.n_primitives
+        args.build_options = alpha_mask_options(masks)
         return DeviceGeometry(
             nodes=nb,
             prims=pb,
             root=self.bvh.root,
             n_triangles=self.n_triangles,
             n_spheres=self.n_spheres,
-            nbytes=nodes.nbytes + prims.nbytes,
+            nbytes=nodes.nbytes + prims.nbytes + (mask_data.nbytes if mask_data is not _DUMMY else 0),
             kernel_args=args,
             n_parallelograms=self.n_parallelograms,
         )
@@ -227,18 +235,24 @@ class GeometryBuffers:
         return self.bvh.root == EMPTY_REF
 
 
+def alpha_mask_options(masks: np.ndarray | None) -> tuple[str, ...]:
+    """The build option of programs whose queries skip cut-out hits: only scenes with masks."""
+    return ("-DGEOM_ALPHA_MASKS",) if masks is not None and masks.size else ()
+
+
 class RayQueries:
     """Closest-hit and any-hit queries for batches of rays (kernels/geometry/trace_rays.cl)."""
 
-    def __init__(self, device, geometry: GeometryBuffers, options: tuple[str, ...] = ()):
+    def __init__(self, device, geometry: GeometryBuffers, options: tuple[str, ...] = (), masks: np.ndarray | None = None):
+        """masks: the scene's alpha masks (worker/alpha_masks.py): the queries skip cut-out hits."""
         import pyopencl as cl
 
         import kernels
 
         self.device = device
         self.geometry = geometry
-        self.dev_geometry = geometry.upload(device)
-        opts = tuple(options) + geometry.build_options()
+        self.dev_geometry = geometry.upload(device, masks)
+        opts = tuple(options) + geometry.build_options() + alpha_mask_options(masks)
         program = device.program(kernels.source("geometry/trace_rays.cl"), opts)
         self._closest = cl.Kernel(program, "trace_closest")
         self._occluded = cl.Kernel(program, "trace_occluded")

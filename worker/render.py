@@ -79,7 +79,7 @@ class SceneRenderer:
             build = pool.submit(GeometryBuffers.build, cs.triangles, cs.spheres, parallelograms=cs.parallelograms)
             self.scene_buffers = SceneBuffers(self.device, cs)
             self.geometry = build.result()
-        self.device_geometry = self.geometry.upload(self.device)
+        self.device_geometry = self.geometry.upload(self.device, cs.alpha_masks)
         self.geometry.drop_host_buffers()  # the device (host memory, on PoCL) has them now
         self.max_tile = scene.film.tile_size
         # PoCL spends ~0.7 ms per enqueue: passes get at least MIN_PASS_ITEMS samples

@@ -44,6 +44,9 @@ from .assets import AssetSource
 from .fresnel_diffuse import diffuse_fresnel_reflectance
 from .geometry import find_parallelograms
 from .tessellation import needs_tessellation, tessellate_shape
+from .alpha_masks import alpha_mask_buffer
+from .surface_maps import link_maps, maps_record, needs_tangents
+from .tangents import transform_tangents, vertex_tangents
 from .texture_atlas import TextureAtlas
 
 # The device codes and records (kernels/layout/): the contract names types, the worker codes them.
@@ -62,6 +65,7 @@ LIGHT_DTYPE = np.dtype(lights.LIGHT.numpy_dtype())
 LIGHT_FLOAT4S = lights.LIGHT.size // 16
 ENVMAP_DTYPE = np.dtype(lights.ENVMAP.numpy_dtype())
 _UV, _UV_PER_WORLD = scene_records.TRI_UV.word("uv"), scene_records.TRI_UV.word("uv_per_world")
+_TANGENTS = scene_records.TRI_UV.word("tangents")
 
 _BOX_QUADS = np.array(
     [
@@ -102,6 +106,20 @@ class CompiledScene:
     # (k, 2) int32: triangle pairs (a, b) of rectangles, quads and box faces that are
     # parallelograms (a = (p0, p1, p2), b = (p0, p2, p3)): GeometryBuffers.build's input
     parallelograms: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int32))
+    # surface maps (worker/surface_maps.py): the maps records after the materials in the
+    # materials buffer; the triangles' vertex tangents (n, 3, 4) where a material needs them,
+    # -1 in tangent_rows for the others; the geometry core's alpha masks (worker/alpha_masks.py)
+    material_maps: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4), np.float32))
+    tri_tangents: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 4), np.float32))
+    tangent_rows: np.ndarray | None = None
+    alpha_masks: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+
+    @property
+    def tri_normals_and_tangents(self) -> np.ndarray:
+        """tri_normals, then the vertex tangents' rows (TRI_UV.tangents indexes them)."""
+        if not len(self.tri_tangents):
+            return self.tri_normals
+        return np.concatenate([self.tri_normals, self.tri_tangents]).astype(np.float32)
 
     @property
     def n_lights(self) -> int:
@@ -121,6 +139,8 @@ class CompiledScene:
             area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
             with np.errstate(divide="ignore", invalid="ignore"):
                 rec[:, _UV_PER_WORLD] = np.where(area > 0, np.sqrt(uv_area / area), 0.0)
+        rows = self.tangent_rows if self.tangent_rows is not None else np.full(len(rec), -1, np.int32)
+        rec[:, _TANGENTS] = np.asarray(rows, np.int32).view(np.float32)
         return rec
 
 
@@ -336,6 +356,9 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
     # -- materials: named ones first, then the implicit default, then inline ones --------
     records: list[np.ndarray] = []
     textured: list[bool] = []
+    models: list = []  # the material of each record
+    maps: list[np.ndarray] = []  # worker/surface_maps.py: the maps records
+    maps_of: list[int] = []  # each record's maps record, or -1
     named: dict[str, int] = {}
     atlas = TextureAtlas()
 
@@ -344,8 +367,13 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
         textures = m.textures() if hasattr(m, "textures") else {}
         for field_name, texture in textures.items():  # at most one: reflectance or kd
             rec[0, 3] = 1 + atlas.add(texture, assets, max_texture_texels, f"{where}.{field_name}")
+        mrec = maps_record(m, atlas, assets, max_texture_texels, where)
+        maps_of.append(-1 if mrec is None else len(maps))
+        if mrec is not None:
+            maps.append(mrec)
         records.append(rec)
-        textured.append(bool(textures))
+        models.append(m)
+        textured.append(bool(textures) or mrec is not None)  # maps are looked up at the hit's (u, v)
         return len(records) - 1
 
     for name, m in scene.materials.items():
@@ -360,6 +388,7 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
         return add_record(m, f"shapes[{si}].material")
 
     tri_chunks, nrm_chunks, uv_chunks, info_chunks, owner_chunks = [], [], [], [], []
+    tan_chunks: list[np.ndarray | None] = []  # per triangle shape: its vertex tangents, where its material needs them
     pair_chunks: list[np.ndarray] = []  # candidate parallelograms: each quad's two triangles
     n_tris = 0
     spheres, sphere_info = [], []
@@ -379,6 +408,10 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
             continue
         tris, nrms, uvs = _shape_triangles(shape, assets, scene)
         matrix = shape.matrix()
+        given_tangents = None
+        if isinstance(shape, Mesh) and shape.tangents is not None and not needs_tessellation(shape):
+            faces = np.asarray(shape.indices, np.int64)
+            given_tangents = transform_tangents(matrix, np.asarray(shape.tangents, np.float64)[faces].reshape(-1, 4)).reshape(-1, 3, 4)
         world = transform_points(matrix, tris.reshape(-1, 3)).reshape(-1, 3, 3)
         normals = None
         if nrms is not None:
@@ -388,6 +421,8 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
         if flip:
             world = world[:, [0, 2, 1]]
             uvs = uvs[:, [0, 2, 1]]
+            if given_tangents is not None:
+                given_tangents = given_tangents[:, [0, 2, 1]]
             if normals is not None:
                 normals = normals[:, [0, 2, 1]]
         if shape.flip_normals and normals is not None:
@@ -403,6 +438,10 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
             pair_chunks.append(np.stack([j + 1, j] if flip else [j, j + 1], 1))
         n_tris += len(world)
         tri_chunks.append(world.astype(np.float32))
+        tangents = None
+        if needs_tangents(models[mat]):
+            tangents = given_tangents if given_tangents is not None else vertex_tangents(world, normals, uvs)
+        tan_chunks.append(tangents)
         nrm_chunks.append(nrm4)
         uv_chunks.append(uvs.astype(np.float32))
         info = np.empty((len(world), 4), np.int32)
@@ -436,7 +475,14 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
         lights[:, 0, 3] = pmf
     else:
         cdf = np.zeros(len(lights))
+    link_maps(records, maps_of)
     materials_a = np.asarray(records, np.float32).reshape(-1, 4, 4) if records else np.zeros((1, 4, 4), np.float32)
+    tri_tangents, tangent_rows = np.zeros((0, 3, 4), np.float32), None
+    if any(t is not None for t in tan_chunks):
+        tri_tangents = np.concatenate([t if t is not None else np.zeros((len(c), 3, 4)) for t, c in zip(tan_chunks, tri_chunks, strict=True)])
+        needed = np.concatenate([np.full(len(c), t is not None) for t, c in zip(tan_chunks, tri_chunks, strict=True)])
+        # rows of tri_normals_and_tangents: the tangents follow the 3 normals per triangle
+        tangent_rows = np.where(needed, 3 * len(triangles) + 3 * np.arange(len(triangles)), -1).astype(np.int32)
     light_table = alias_table(lights[:, 0, 3] if len(lights) and total > 0.0 else np.zeros(len(lights)))
     return CompiledScene(
         triangles=triangles,
@@ -458,6 +504,10 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
         camera=camera_vectors(scene),
         shape_of_triangle=owner,
         parallelograms=pairs,
+        material_maps=np.asarray(maps, np.float32).reshape(-1, 4, 4),
+        tri_tangents=tri_tangents.astype(np.float32),
+        tangent_rows=tangent_rows,
+        alpha_masks=alpha_mask_buffer(models, tri_info[:, 0], tri_uvs, spheres_a, sphere_info_a[:, 0], assets),
     )
 
 

@@ -24,6 +24,13 @@ def _buffer(device: Device, array: np.ndarray, dtype) -> object:
     return cl.Buffer(device.ctx, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=data)
 
 
+class SceneArgs(list):
+    """The SCENE_DATA_PARAMS values (a list), with ``build_options``: -DSCENE_MAPS where a
+    material has surface maps (kernels/scene/scene_data.cl: material_apply_maps)."""
+
+    build_options: tuple[str, ...] = ()
+
+
 class SceneBuffers:
     def __init__(self, device: Device, cs: CompiledScene):
         self.tri_verts = np.zeros((len(cs.triangles), 3, 4), np.float32)
@@ -31,11 +38,11 @@ class SceneBuffers:
         spheres = cs.spheres if len(cs.spheres) else np.zeros((0, 4), np.float32)
         buffers = {
             "tri_verts": (self.tri_verts, np.float32),
-            "tri_normals": (cs.tri_normals, np.float32),
+            "tri_normals": (cs.tri_normals_and_tangents, np.float32),
             "tri_info": (cs.tri_info, np.int32),
             "spheres": (spheres, np.float32),
             "sphere_info": (cs.sphere_info, np.int32),
-            "materials": (cs.materials, np.float32),
+            "materials": (np.concatenate([cs.materials, cs.material_maps]), np.float32),
             "emissions": (cs.emissions, np.float32),
             "lights": (cs.lights, np.float32),
             "light_table": (cs.light_table, np.float32),
@@ -50,5 +57,6 @@ class SceneBuffers:
         values: dict = {name: _buffer(device, array, dtype) for name, (array, dtype) in buffers.items()}
         self.buffers = list(values.values())
         values.update(n_lights=np.int32(cs.n_lights), env_light=np.int32(cs.env_light), n_materials=np.int32(len(cs.materials)))
-        self.kernel_args = SCENE_DATA_PARAMS.bind(values)
+        self.kernel_args = SceneArgs(SCENE_DATA_PARAMS.bind(values))
+        self.kernel_args.build_options = ("-DSCENE_MAPS",) if len(cs.material_maps) else ()
         self.nbytes = sum(b.size for b in self.buffers)

@@ -45,8 +45,11 @@ class TextureAtlas:
     _count: int = 0
     _base_texels: int = 0  # level-0 texels: what max_texture_texels counts
 
-    def add(self, texture, assets: AssetSource | None, max_texels: int, where: str) -> int:
-        """The index of `texture` in the atlas (added once per equal texture)."""
+    def add(self, texture, assets: AssetSource | None, max_texels: int, where: str, data: bool = False) -> int:
+        """The index of `texture` in the atlas (added once per equal texture). data: the texture
+        holds numbers, not colours (roughness, normals): ``colorspace: auto`` reads it linear."""
+        if data and isinstance(texture, ImageTexture) and texture.colorspace == "auto":
+            texture = texture.model_copy(update={"colorspace": "linear"})
         key = texture.model_dump_json()
         if key in self._index:
             return self._index[key]

@@ -15,15 +15,22 @@
 // Both accept any t > 0: callers offset origins off surfaces. A ray that starts
 // on a sphere (within rounding) does not hit that sphere where it starts.
 // Empty scenes (no triangles and/or no spheres) are fine.
+// Built with -DGEOM_ALPHA_MASKS, both skip cut-out hits (geometry/alpha_mask.cl).
 #ifndef GEOMETRY_SCENE_INTERSECT_CL
 #define GEOMETRY_SCENE_INTERSECT_CL
 
 #include "core/ray.cl"
 #include "geometry/bvh_traverse.cl"
+#ifdef GEOM_ALPHA_MASKS
+#include "geometry/alpha_mask.cl"
+#endif
 
 typedef struct {
     __global const float* nodes;
     __global const float* prims;
+#ifdef GEOM_ALPHA_MASKS
+    __global const float* masks;
+#endif
     int root;
     int n_triangles;
     int n_spheres;
@@ -34,18 +41,51 @@ inline SceneGeometry scene_geometry(GEOMETRY_PARAMS) {
     SceneGeometry g;
     g.nodes = geom_nodes;
     g.prims = geom_prims;
+#ifdef GEOM_ALPHA_MASKS
+    g.masks = geom_masks;
+#endif
     g.root = geom_root;
     g.n_triangles = geom_n_triangles;
     g.n_spheres = geom_n_spheres;
     return g;
 }
 
+#ifdef GEOM_ALPHA_MASKS
+// The closest hit that is not cut out, with 0 < t < tmax (a miss: false, *hit untouched).
+inline bool scene_closest_opaque(const SceneGeometry* g, float3 o, float3 d, float tmax, Hit* hit) {
+    float t0 = 0.0f;  // where this pass starts along o + t d
+    for (int layer = 0; layer < ALPHA_MAX_LAYERS; ++layer) {
+        Hit h;
+        if (!bvh_closest(g->nodes, g->prims, g->root, o + d * t0, d, tmax - t0, &h)) return false;
+        h.t += t0;
+        if (!alpha_cut(g->masks, g->n_triangles, g->n_spheres, h.prim, h.u, h.v, o + d * h.t)) {
+            *hit = h;
+            return true;
+        }
+        t0 = alpha_step(o, d, h.t);
+        if (!(t0 < tmax)) return false;
+    }
+    return false;
+}
+#endif
+
 inline bool scene_intersect(const SceneGeometry* g, const Ray* ray, Hit* hit) {
+#ifdef GEOM_ALPHA_MASKS
+    return scene_closest_opaque(g, ray->o, ray->d, ray->tmax, hit);
+#else
     return bvh_closest(g->nodes, g->prims, g->root, ray->o, ray->d, ray->tmax, hit);
+#endif
 }
 
 inline bool scene_occluded(const SceneGeometry* g, const Ray* ray) {
-    return bvh_occluded(g->nodes, g->prims, g->root, ray->o, ray->d, ray->tmax);
+    const bool any = bvh_occluded(g->nodes, g->prims, g->root, ray->o, ray->d, ray->tmax);
+#ifdef GEOM_ALPHA_MASKS
+    if (any) {  // something is in the way: is it all cut out?
+        Hit h;
+        return scene_closest_opaque(g, ray->o, ray->d, ray->tmax, &h);
+    }
+#endif
+    return any;
 }
 
 #endif

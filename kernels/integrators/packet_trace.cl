@@ -254,7 +254,8 @@ inline __attribute__((always_inline)) int packet_traverse(__global const float* 
 
 // Closest hit of each active lane's ray o + t d, 0 < t < tmax; returns the lanes
 // hit and their (t, u, v, prim) as scene_intersect does. prim is 0 in lanes not hit.
-inline li packet_closest(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, li active,
+// (Cut-out surfaces included: packet_closest below skips them.)
+inline li packet_closest_all(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, li active,
                          lf* t, lf* u, lf* v, li* prim) {
     *t = LF(RAY_TMAX_F);
     *u = *v = LF(0.0f);
@@ -296,7 +297,8 @@ inline li packet_closest(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, 
 }
 
 // Lanes whose ray o + t d hits anything with 0 < t < tmax (only active lanes).
-inline li packet_occluded(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, li active) {
+// (Cut-out surfaces included: packet_occluded below skips them.)
+inline li packet_occluded_all(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, li active) {
     li occ = LI(0);
     if (g->root == BVH_EMPTY_REF || !lany(active)) return occ;
     if (packet_mode) {
@@ -318,6 +320,64 @@ inline li packet_occluded(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d,
                                    (float3)(dx.a[l], dy.a[l], dz.a[l]), tm.a[l]))
             O.a[l] = -1;
     return O.v;
+}
+
+#ifdef GEOM_ALPHA_MASKS
+// The lanes of `hit` whose hit is cut out (geometry/alpha_mask.cl), tested lane by lane.
+inline li packet_cut(const SceneGeometry* g, lv3 o, lv3 d, lf t, lf u, lf v, li prim, li hit) {
+    const lv3 p = v3_madd(o, d, t);
+    lf_lanes px, py, pz, U, V;
+    li_lanes P, H, C;
+    px.v = p.x; py.v = p.y; pz.v = p.z; U.v = u; V.v = v; P.v = prim; H.v = hit;
+    C.v = LI(0);
+    for (int l = 0; l < LANES; ++l)
+        if (H.a[l] && alpha_cut(g->masks, g->n_triangles, g->n_spheres, P.a[l], U.a[l], V.a[l], (float3)(px.a[l], py.a[l], pz.a[l])))
+            C.a[l] = -1;
+    return C.v;
+}
+#endif
+
+// packet_closest_all without the cut-out hits: a lane whose hit is cut out traces again
+// from just past it (geometry/alpha_mask.cl: at most ALPHA_MAX_LAYERS passes). Without
+// -DGEOM_ALPHA_MASKS it is packet_closest_all.
+inline li packet_closest(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, li active,
+                         lf* t, lf* u, lf* v, li* prim) {
+    li hit = packet_closest_all(g, packet_mode, o, d, tmax, active, t, u, v, prim);
+#ifdef GEOM_ALPHA_MASKS
+    li redo = packet_cut(g, o, d, *t, *u, *v, *prim, hit);
+    for (int layer = 1; layer < ALPHA_MAX_LAYERS && lany(redo); ++layer) {
+        // the step past the hit: scene_data.cl's origin offset, over |d|
+        const lf m = v3_max3(v3_abs(v3_madd(o, d, *t)));
+        const lf t0 = *t + 2.0e-5f * (1.0f + m) / lf_sqrt(v3_dot(d, d));
+        const li go = redo & (t0 < tmax);
+        lf t2, u2, v2;
+        li p2;
+        const li h2 = go & packet_closest_all(g, packet_mode, v3_madd(o, d, t0), d, tmax - t0, go, &t2, &u2, &v2, &p2);
+        *t = redo ? (h2 ? t0 + t2 : LF(RAY_TMAX_F)) : *t;
+        *u = redo ? (h2 ? u2 : LF(0.0f)) : *u;
+        *v = redo ? (h2 ? v2 : LF(0.0f)) : *v;
+        *prim = redo ? (h2 ? p2 : LI(0)) : *prim;
+        hit = redo ? h2 : hit;
+        redo = packet_cut(g, o, d, *t, *u, *v, *prim, h2);
+    }
+    hit &= !redo;  // more cut-out layers than ALPHA_MAX_LAYERS: taken to pass
+    *prim = hit ? *prim : LI(0);
+#endif
+    return hit;
+}
+
+// packet_occluded_all without the cut-out hits (a lane that is occluded asks again for
+// its closest opaque hit, where the scene has masks).
+inline li packet_occluded(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, li active) {
+    li occ = packet_occluded_all(g, packet_mode, o, d, tmax, active);
+#ifdef GEOM_ALPHA_MASKS
+    if (lany(occ)) {
+        lf t, u, v;
+        li prim;
+        occ = packet_closest(g, packet_mode, o, d, tmax, occ, &t, &u, &v, &prim);
+    }
+#endif
+    return occ;
 }
 
 #endif

@@ -240,7 +240,11 @@ __kernel void path_trace(
         lv3 albedo = v3_splat(LF(0.0f));
         lf aov1w = LF(0.0f);
         if (lany(hit)) {
+#ifdef SCENE_MAPS
+            Surface s = surface_at_hit(&sd, o, d, t, hu, hv, prim);   // material_apply_maps sets its shading normal
+#else
             const Surface s = surface_at_hit(&sd, o, d, t, hu, hv, prim);
+#endif
             const lv3 wo = v3_neg(d);   // unit: camera and BSDF directions are normalised
             coverage = (first & hit) ? LF(1.0f) : coverage;
             const li first_hit = first & hit;
@@ -266,6 +270,10 @@ __kernel void path_trace(
             Material m = scene_material(&sd, live ? s.material : LI(0));
             cone = cone >= 0.0f ? cone + t : cone;
             material_apply_texture(&sd, &m, &s, cone > 0.0f ? cone_angle * cone : LF(0.0f), d);
+#ifdef SCENE_MAPS
+            const li mapped = live & ((m.flags & MAT_FLAG_MAPS) != 0);
+            const li uv_frame = material_apply_maps(&sd, &m, &s, prim, hu, hv, cone > 0.0f ? cone_angle * cone : LF(0.0f), d);
+#endif
             const li first_live = first & live;
             if (lany(first_live)) {
                 albedo = v3_sel(first_live, material_albedo(&m), albedo);
@@ -276,9 +284,15 @@ __kernel void path_trace(
             lv3 ns = v3_sel(front, s.ns, v3_neg(s.ns));
             const lf eta_rel = material_orient(&m, front);
             live &= front | ((m.flags & MAT_FLAG_TWO_SIDED) != 0);  // every two-sided-by-nature type has the flag
+#ifdef SCENE_MAPS
+            ns = shading_normal_fix(ns, ng, wo, mapped);
+#endif
             ns = v3_sel(v3_dot(ns, wo) <= 0.0f, ng, ns);   // shading normal facing away: fall back to geometry
             lv3 tt, tb;
             onb_from_normal(ns, &tt, &tb);
+#ifdef SCENE_MAPS
+            if (lany(uv_frame)) material_uv_frame(&sd, &s, prim, hu, hv, ns, uv_frame, &tt, &tb);
+#endif
             const lv3 wo_l = to_local(wo, tt, tb, ns);
 
             const VertexSamples u = sampler_vertex(&smp, depth);

@@ -9,6 +9,7 @@ kernel argument list, one module per record family.
 * `textures`       texture and mip-level records (kernels/textures/texture_lookup.cl)
 * `film`           reconstruction filter codes, the splat table's shape (kernels/film/)
 * `cameras`        the camera type codes (kernels/camera/camera.cl)
+* `alpha_masks`    the cut-out records of the geometry core (kernels/geometry/alpha_mask.cl)
 * `kernel_args`    GEOMETRY_PARAMS, SCENE_DATA_PARAMS: argument lists bound by name
 
 `opencl_prelude()` is the text every program starts with (kernels.source puts it
@@ -23,7 +24,7 @@ from __future__ import annotations
 
 from functools import cache
 
-from . import bvh, cameras, film, kernel_args, lanes, lights, materials, scene_records, textures
+from . import alpha_masks, bvh, cameras, film, kernel_args, lanes, lights, materials, scene_records, textures
 from .records import Constants, Record, Rows, comment, define_value
 
 FAMILIES = {
@@ -35,6 +36,7 @@ FAMILIES = {
     "textures": textures,
     "film": film,
     "cameras": cameras,
+    "alpha_masks": alpha_masks,
 }
 C_HEADER_PATH = "worker/bvh/bvh_layout.h"
 

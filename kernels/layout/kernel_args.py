@@ -52,7 +52,8 @@ def _buffers(decl: str, *names: str) -> tuple[Param, ...]:
 GEOMETRY_PARAMS = Params(
     "GEOMETRY_PARAMS",
     "geom_",
-    (*_buffers("float", "nodes", "prims"), Param("root", "int"), Param("n_triangles", "int"), Param("n_spheres", "int")),
+    # masks: the alpha masks (kernels/layout/alpha_masks.py), read only by programs built with -DGEOM_ALPHA_MASKS
+    (*_buffers("float", "nodes", "prims", "masks"), Param("root", "int"), Param("n_triangles", "int"), Param("n_spheres", "int")),
 )
 
 SCENE_DATA_PARAMS = Params(

@@ -26,6 +26,20 @@ textures yet, so their p1 is a parameter, not a texture index):
 
 (The record has room in the triples' fourth words, but a Material with more
 fields costs the classic materials' packets registers: 2 % of the Cornell box.)
+
+`MATERIAL_MAPS`: the surface maps of a material that has any (flag MAT_FLAG_MAPS):
+one more 64-byte record in the materials buffer after the scene's materials, whose
+index is the material's flags >> MAT_MAPS_SHIFT (kernels/scene/scene_data.cl:
+material_apply_maps, compiled only into programs built with -DSCENE_MAPS, so a scene
+without maps runs the same code as before). Texture indices + 1 (0: none):
+
+  roughness         rough_*: the perceptual roughness r in its first channel, alpha = r^2
+                    (both alpha_u and alpha_v); gltf_pbr: the metallicRoughness texture,
+                    G x the roughness factor, B x the metallic factor (glTF's channels)
+  base_color        gltf_pbr: x the base colour factor
+  normal            a tangent-space normal map, (x, y) scaled by normal_scale
+  uv_frame          1: the shading frame's first tangent is the surface's uv tangent
+                    (anisotropic roughness along u), 0: any tangent
 """
 
 from __future__ import annotations
@@ -47,7 +61,10 @@ MATERIAL_CODES = {
 }
 
 CODES = Constants({f"MAT_{t.upper()}": c for t, c in MATERIAL_CODES.items()}, "material type codes")
-FLAGS = Constants({"MAT_FLAG_TWO_SIDED": 1, "MAT_FLAG_F82": 2}, "material flags")
+FLAGS = Constants(
+    {"MAT_FLAG_TWO_SIDED": 1, "MAT_FLAG_F82": 2, "MAT_FLAG_MAPS": 4, "MAT_MAPS_SHIFT": 8},
+    "material flags; the maps record's index at MAT_MAPS_SHIFT (materials with MAT_FLAG_MAPS)",
+)
 
 MATERIAL = Record(
     "MaterialRecord",
@@ -65,4 +82,18 @@ MATERIAL = Record(
     doc="one material",
 )
 
-FAMILY = (CODES, FLAGS, MATERIAL)
+MATERIAL_MAPS = Record(
+    "MaterialMapsRecord",
+    "MAT_MAPS",
+    64,
+    (
+        Field("roughness", "float", 0, doc="texture index + 1, or 0"),
+        Field("base_color", "float", 4, doc="texture index + 1, or 0"),
+        Field("normal", "float", 8, doc="texture index + 1, or 0"),
+        Field("normal_scale", "float", 12),
+        Field("uv_frame", "float", 16, doc="1: the frame follows the uv tangent"),
+    ),
+    doc="a material's surface maps",
+)
+
+FAMILY = (CODES, FLAGS, MATERIAL, MATERIAL_MAPS)

@@ -3,8 +3,9 @@
 `PRIM_INFO` (int4 per triangle and per sphere): material index, light index
 or -1, emission index or -1, `PRIM_FLAGS` bits. `SPHERE`: centre and radius.
 `TRI_UV`: the vertices' (u, v), then the (u, v) units per world unit,
-sqrt(uv area / area) (0 for a degenerate triangle), read only on primitives
-flagged textured.
+sqrt(uv area / area) (0 for a degenerate triangle), and the row in tri_normals
+of the triangle's three vertex tangents (xyz, w the bitangent's sign; int bits, -1:
+none; scenes with surface maps only), read only on primitives flagged textured.
 """
 
 from __future__ import annotations
@@ -18,6 +19,6 @@ PRIM_FLAGS = Constants(
 
 PRIM_INFO = packed("PrimInfo", "PRIM_INFO", [("material", "int", 1), ("light", "int", 1), ("emission", "int", 1), ("flags", "int", 1)])
 SPHERE = packed("SphereRecord", "SPHERE_REC", [("center", "float", 3), ("radius", "float", 1)])
-TRI_UV = packed("TriUvRecord", "TRI_UV", [("uv", "float", 6, "(u, v) of p0 p1 p2"), ("uv_per_world", "float", 1), ("pad", "float", 1)])
+TRI_UV = packed("TriUvRecord", "TRI_UV", [("uv", "float", 6, "(u, v) of p0 p1 p2"), ("uv_per_world", "float", 1), ("tangents", "int", 1)])
 
 FAMILY = (PRIM_FLAGS, PRIM_INFO, SPHERE, TRI_UV)

@@ -218,6 +218,10 @@ inline lv3 offset_origin(lv3 p, lv3 ng, lv3 w) {
     return v3_madd(p, ng, v3_dot(w, ng) >= 0.0f ? eps : -eps);
 }
 
+#ifdef SCENE_MAPS
+#include "scene/surface_maps.cl"
+#endif
+
 #if LANES == 1
 inline Surface surface_at(const SceneData* sd, const Ray* ray, const Hit* hit) {
     return surface_at_hit(sd, ray->o, ray->d, hit->t, hit->u, hit->v, hit->prim);

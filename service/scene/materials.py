@@ -37,7 +37,27 @@ image in both; gltf_pbr uses it too, as the glTF specification's formula does.
 
 One-sided. rough_conductor, rough_plastic and gltf_pbr are black from behind, as
 Mitsuba's BSDFs are; wrap them in ``two_sided``. The dielectrics are two-sided by
-nature. The new materials take RGB values, not textures (yet).
+nature.
+
+Surface maps (every material; docs/surface-maps.md is the manual):
+
+* ``roughness_texture`` (rough_conductor, rough_dielectric, rough_plastic): the
+  perceptual roughness r in the texture's first channel (linear), α = r² both ways.
+* ``metallic_roughness_texture`` (gltf_pbr): glTF's metallicRoughnessTexture, G ×
+  ``roughness``, B × ``metallic``; ``base_color_texture``: × ``base_color``.
+* ``normal_map``: a tangent-space normal map (x along the surface's +u tangent, y
+  along +v, z the normal; RGB = (n + 1)/2), its x and y scaled by ``normal_scale``.
+  The tangent frame: a mesh's ``tangents`` (glTF's TANGENT), or computed at load
+  in the MikkTSpace convention (worker/tangents.py), or a sphere's ∂p/∂u.
+* ``opacity`` with ``alpha_cutoff`` (glTF's alphaMode MASK): where the texture's
+  alpha (its first channel if it has no alpha) is below the cutoff the surface is
+  not there, for every ray: camera, shadow, photon and volume rays.
+* anisotropic roughness (``alpha_u`` ≠ ``alpha_v``) runs along the surface's uv
+  tangent (u) and bitangent (v) where the surface has them.
+
+Data textures (roughness, metallic-roughness, normal maps, opacity) are linear:
+their ``colorspace: auto`` reads 8-bit images without the sRGB decoding a colour
+texture gets.
 
 ``reflectance`` (diffuse) and ``kd`` (blinn_phong) may be a texture instead of an
 RGB triple (`service.scene.textures`); a Blinn-Phong ``kd`` texture is clamped to
@@ -59,7 +79,48 @@ from .textures import Reflectance, Texture
 from .types import RGB, Albedo, ContractModel
 
 
-class Diffuse(ContractModel):
+MAP_FIELDS = ("normal_map", "opacity", "roughness_texture", "metallic_roughness_texture", "base_color_texture")
+"""The surface-map fields: the photon and volume integrators refuse all but `opacity` (scene.py)."""
+
+
+def material_textures(m) -> list[tuple[tuple[str, ...], Texture]]:
+    """(key path inside the material, texture) of every texture of material m: its
+    colour texture (``textures()``), its maps, and a two_sided wrapper's bsdf's."""
+    if isinstance(m, TwoSided):
+        return [(("bsdf", *k), t) for k, t in material_textures(m.bsdf)]
+    out = [((f,), t) for f, t in getattr(m, "textures", dict)().items()]
+    return out + [((f,), t) for f, t in getattr(m, "map_textures", dict)().items()]
+
+
+class SurfaceMaps(ContractModel):
+    """The maps every material takes: a normal map and an alpha mask."""
+
+    normal_map: Texture | None = Field(
+        default=None,
+        description="tangent-space normal map: RGB = (n + 1) / 2 with x along the surface's +u tangent, y along +v, "
+        "z along the normal (OpenGL / glTF convention); linear data",
+    )
+    normal_scale: float = Field(
+        default=1.0, ge=0.0, le=100.0, description="scales the normal map's x and y before normalising (glTF normalTexture.scale)"
+    )
+    opacity: Texture | None = Field(
+        default=None,
+        description="alpha mask (cut-out, glTF alphaMode MASK): the image's alpha channel, or its first channel "
+        "if it has none; the surface is absent where it is below `alpha_cutoff`, for every ray",
+    )
+    alpha_cutoff: float = Field(default=0.5, ge=0.0, le=1.0, description="with `opacity`: cut out below this (glTF alphaCutoff)")
+
+    def map_textures(self) -> dict[str, Texture]:
+        """The textures of the maps the material has (MAP_FIELDS), by field name."""
+        out: dict[str, Texture] = {}
+        for name in MAP_FIELDS:
+            value = getattr(self, name, None)
+            if value is not None:
+                out[name] = value
+        return out
+
+
+class Diffuse(SurfaceMaps):
     type: Literal["diffuse"] = Field(default="diffuse", description="`diffuse`: Lambertian, f = ρ/π")
     reflectance: Reflectance = Field(default=(0.5, 0.5, 0.5), description="linear-RGB albedo, or a texture")
     two_sided: bool = Field(default=True, description="shade the back face as the front; false: the back face is black")
@@ -68,7 +129,7 @@ class Diffuse(ContractModel):
         return {} if isinstance(self.reflectance, tuple) else {"reflectance": self.reflectance}
 
 
-class BlinnPhong(ContractModel):
+class BlinnPhong(SurfaceMaps):
     type: Literal["blinn_phong"] = Field(default="blinn_phong", description="`blinn_phong`: energy-normalised Blinn-Phong")
     kd: Reflectance = Field(default=(0.5, 0.5, 0.5), description="diffuse reflectance, or a texture")
     ks: Albedo = Field(default=(0.04, 0.04, 0.04), description="specular reflectance, linear RGB; kd + ks <= 1 per channel")
@@ -88,12 +149,12 @@ class BlinnPhong(ContractModel):
         return {} if isinstance(self.kd, tuple) else {"kd": self.kd}
 
 
-class Mirror(ContractModel):
+class Mirror(SurfaceMaps):
     type: Literal["mirror"] = Field(default="mirror", description="`mirror`: ideal specular reflection")
     reflectance: Albedo = Field(default=(1.0, 1.0, 1.0), description="linear-RGB factor on the reflected light")
 
 
-class Conductor(ContractModel):
+class Conductor(SurfaceMaps):
     type: Literal["conductor"] = Field(default="conductor", description="`conductor`: a smooth metal (Fresnel reflectance)")
     # Default: gold at the RGB primaries' wavelengths (the values Mitsuba's "Au" reduces to).
     eta: RGB = Field(default=(0.143119, 0.374957, 1.44248), description="real part of the complex index of refraction, per RGB channel")
@@ -107,7 +168,7 @@ class Conductor(ContractModel):
         return self
 
 
-class Dielectric(ContractModel):
+class Dielectric(SurfaceMaps):
     type: Literal["dielectric"] = Field(
         default="dielectric", description="`dielectric`: smooth glass (Fresnel reflection and Snell refraction)"
     )
@@ -119,18 +180,23 @@ ALPHA_MIN = 1e-4  # kernels/bsdfs/microfacet.cl: GGX_ALPHA_MIN
 ALPHA_DEFAULT = 0.1  # Mitsuba's default alpha
 
 
-class MicrofacetRoughness(ContractModel):
-    """The roughness fields of the GGX materials: one of roughness, alpha, alpha_u + alpha_v."""
+class MicrofacetRoughness(SurfaceMaps):
+    """The roughness fields of the GGX materials: one of roughness, alpha, alpha_u + alpha_v (or a texture)."""
 
     roughness: float | tuple[float, float] | None = Field(
         default=None,
-        description="perceptual roughness r in [0.01, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the shading frame's "
-        "first tangent, which follows the normal, not yet the surface's uv). "
+        description="perceptual roughness r in [0.01, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the surface's uv "
+        "tangent where it has one: meshes, rectangles, spheres). "
         "Give this, `alpha` or `alpha_u`/`alpha_v`; none: alpha = 0.1 (Mitsuba's default)",
     )
     alpha: float | None = Field(default=None, ge=ALPHA_MIN, le=1.0, description="the GGX alpha itself (Mitsuba's `alpha`), isotropic")
     alpha_u: float | None = Field(default=None, ge=ALPHA_MIN, le=1.0, description="GGX alpha along the tangent (with `alpha_v`)")
     alpha_v: float | None = Field(default=None, ge=ALPHA_MIN, le=1.0, description="GGX alpha along the bitangent (with `alpha_u`)")
+    roughness_texture: Texture | None = Field(
+        default=None,
+        description="perceptual roughness r per point, in the texture's first channel (linear data), GGX alpha = r^2 "
+        "(isotropic, clamped to [0.01, 1]); instead of roughness, alpha and alpha_u/alpha_v",
+    )
 
     @field_validator("roughness")
     @classmethod
@@ -148,9 +214,15 @@ class MicrofacetRoughness(ContractModel):
             raise ValueError("alpha_u: alpha_u and alpha_v go together")
         if self.alpha_u is not None:
             given.append("alpha_u")
+        if self.roughness_texture is not None:
+            given.append("roughness_texture")
         if len(given) > 1:
-            raise ValueError(f"{given[1]}: give one of roughness, alpha, alpha_u/alpha_v (got {', '.join(given)})")
+            raise ValueError(f"{given[1]}: give one of roughness, alpha, alpha_u/alpha_v, roughness_texture (got {', '.join(given)})")
         return self
+
+    def is_anisotropic(self) -> bool:
+        ax, ay = self.alphas()
+        return self.roughness_texture is None and ax != ay
 
     def alphas(self) -> tuple[float, float]:
         """(alpha_u, alpha_v) of the GGX distribution."""
@@ -242,7 +314,7 @@ class RoughDielectric(MicrofacetRoughness):
         return _ior_pair(self.ior, self.int_ior, self.ext_ior)
 
 
-class ThinDielectric(ContractModel):
+class ThinDielectric(SurfaceMaps):
     type: Literal["thin_dielectric"] = Field(
         default="thin_dielectric",
         description="`thin_dielectric`: a smooth pane of negligible thickness (a window); reflects or passes straight through",
@@ -290,7 +362,7 @@ class RoughPlastic(MicrofacetRoughness):
         return _ior_pair(self.ior, self.int_ior, self.ext_ior)
 
 
-class GltfPbr(ContractModel):
+class GltfPbr(SurfaceMaps):
     type: Literal["gltf_pbr"] = Field(
         default="gltf_pbr",
         description="`gltf_pbr`: glTF 2.0's metallic-roughness BRDF (specification appendix B: Schlick Fresnel, F0 = 0.04 "
@@ -300,6 +372,13 @@ class GltfPbr(ContractModel):
     metallic: float = Field(default=1.0, ge=0.0, le=1.0, description="glTF metallicFactor: 0 dielectric, 1 metal")
     roughness: float = Field(
         default=1.0, ge=0.01, le=1.0, description="glTF roughnessFactor r, GGX alpha = r^2 (>= 0.01: no smooth limit here)"
+    )
+    base_color_texture: Texture | None = Field(
+        default=None, description="glTF baseColorTexture: multiplies `base_color` (a colour texture: sRGB for 8-bit images)"
+    )
+    metallic_roughness_texture: Texture | None = Field(
+        default=None,
+        description="glTF metallicRoughnessTexture (linear data): its G channel multiplies `roughness`, its B channel `metallic`",
     )
 
 

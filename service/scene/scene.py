@@ -23,7 +23,7 @@ from .integrator import Integrator, PathIntegrator
 from .json_limits import count_problems, depth_message, json_depth_problem
 from .lights import DirectionalLight, EnvironmentLight, Light, PointLight, SpotLight
 from .limits import DEFAULT_LIMITS, Limits, limits_of
-from .materials import NEW_TYPES, Diffuse, Material
+from .materials import MAP_FIELDS, NEW_TYPES, Diffuse, Material, material_textures
 from .shapes import TESSELLATED, Mesh, Shape, Sphere, View
 from .textures import ImageTexture, Texture
 from .timeline import check_animation
@@ -117,11 +117,19 @@ class Scene(ContractModel):
             return []
         where = [(f"materials.{name}", m) for name, m in self.materials.items()]
         where += [(f"shapes[{i}].material", s.material) for i, s in enumerate(self.shapes) if not isinstance(s.material, str)]
-        return [
+        out = [
             ((loc,), f"integrator.type {self.integrator.type}: {m.type} is not supported (use integrator.type path)")
             for loc, m in where
             if m.type in NEW_TYPES
         ]
+        # the surface maps but opacity (which the geometry core applies to every ray) need the path tracer's shading
+        for loc, m in where:
+            if m.type in NEW_TYPES:
+                continue
+            for name in MAP_FIELDS:
+                if name != "opacity" and getattr(m, name, None) is not None:
+                    out.append(((f"{loc}.{name}",), f"integrator.type {self.integrator.type}: {name} is not supported (use integrator.type path)"))
+        return out
 
     # -- derived facts -------------------------------------------------------------
     def material_of(self, shape_index: int):
@@ -183,12 +191,12 @@ class Scene(ContractModel):
         materials' first, then inline ones of shapes, in order."""
         out: list[tuple[str, tuple, Texture]] = []
         for name, m in self.materials.items():
-            for field, t in getattr(m, "textures", dict)().items():
-                out.append((f"materials.{name}.{field}", ("materials", name, field), t))
+            for key, t in material_textures(m):
+                out.append((".".join(("materials", name, *key)), ("materials", name, *key), t))
         for i, s in enumerate(self.shapes):
             if not isinstance(s.material, str):
-                for field, t in getattr(s.material, "textures", dict)().items():
-                    out.append((f"shapes[{i}].material.{field}", ("shapes", i, "material", field), t))
+                for key, t in material_textures(s.material):
+                    out.append((".".join((f"shapes[{i}].material", *key)), ("shapes", i, "material", *key), t))
         return out
 
     def texture_file_refs(self) -> list[tuple[str, tuple, str]]:

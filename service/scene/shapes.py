@@ -79,6 +79,11 @@ class Mesh(ShapeBase):
     )
     normals: list[Vec3] | None = Field(default=None, description="per-vertex normals (smooth shading)")
     uvs: list[tuple[float, float]] | None = Field(default=None, description="per-vertex texture coordinates (u, v)")
+    tangents: list[tuple[float, float, float, float]] | None = Field(
+        default=None,
+        description="per-vertex tangents (x, y, z, w) for normal maps, object space: xyz along +u, the bitangent "
+        "w cross(normal, tangent) along +v (glTF's TANGENT); none: computed at load (MikkTSpace convention)",
+    )
     file: str | None = Field(default=None, max_length=4096, description="OBJ or PLY path, relative to the scene file")
     asset: Sha256 | None = Field(default=None, description="sha256 of an uploaded OBJ or PLY asset")
     format: Literal["obj", "ply"] | None = Field(default=None, description="file format of `file` or `asset`")
@@ -131,8 +136,16 @@ class Mesh(ShapeBase):
                     raise ValueError("uvs: must have one entry per vertex")
                 if not np.all(np.isfinite(np.asarray(self.uvs, np.float64))):
                     raise ValueError("uvs: must be finite numbers")
-        elif self.indices is not None or self.normals is not None or self.uvs is not None:
-            raise ValueError("indices, normals and uvs go with inline vertices only")
+            if self.tangents is not None:
+                t = np.asarray(self.tangents, np.float64)
+                if len(t) != len(self.vertices):
+                    raise ValueError("tangents: must have one entry per vertex")
+                if not np.all(np.isfinite(t)):
+                    raise ValueError("tangents: must be finite numbers")
+                if self.subdivide:
+                    raise ValueError("tangents: not with subdivide (the subdivided surface's tangents are computed)")
+        elif self.indices is not None or self.normals is not None or self.uvs is not None or self.tangents is not None:
+            raise ValueError("indices, normals, uvs and tangents go with inline vertices only")
         return self
 
     def _check_subdivision(self, max_triangles: int) -> None:

@@ -80,6 +80,32 @@ def srgb_to_linear(c: np.ndarray) -> np.ndarray:
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
 
 
+def load_opacity(data: bytes | Path, format: str) -> np.ndarray:
+    """An alpha mask's opacity, float32 (height, width) in [0, 1], row 0 the top: the image's
+    alpha channel (the last of two or four), or its first channel if it has none. Linear: an
+    alpha channel is never sRGB-encoded."""
+    import OpenImageIO as oiio
+
+    def read(path: str) -> np.ndarray:
+        inp = _open(path)
+        try:
+            spec = inp.spec()
+            if spec.width < 1 or spec.height < 1:
+                raise TextureFileError("the image has no pixels")
+            channel = spec.nchannels - 1 if spec.nchannels in (2, 4) else 0
+            px = inp.read_image(0, 0, channel, channel + 1, oiio.FLOAT)
+            if px is None or inp.has_error:
+                raise TextureFileError(f"cannot decode the image (truncated or corrupt): {_first_line(inp.geterror())}")
+            return np.asarray(px, np.float32).reshape(spec.height, spec.width)
+        finally:
+            inp.close()
+
+    px = read(str(data)) if isinstance(data, Path) else bytes_to_file(data, read, "." + format)
+    if not np.all(np.isfinite(px)):
+        raise TextureFileError("the image holds non-finite values")
+    return np.ascontiguousarray(np.clip(px, 0.0, 1.0), np.float32)
+
+
 def load_texture(
     data: bytes | Path, format: str, colorspace: str = "auto", max_texels: int | None = None, clamp: bool = True
 ) -> np.ndarray:

@@ -17,6 +17,13 @@ def camera_args(camera: dict, film) -> list:
     return CAMERA_PARAMS.bind({**values, "film_w": np.int32(film.width), "film_h": np.int32(film.height)})
 
 
+def scene_build_options(*arg_lists) -> tuple[str, ...]:
+    """The compiler defines a scene's argument lists ask for (their ``build_options``:
+    -DGEOM_ALPHA_MASKS, -DSCENE_MAPS), so that a scene without masks or maps runs the
+    programs it ran before they existed."""
+    return tuple(o for args in arg_lists for o in getattr(args, "build_options", ()))
+
+
 def tile_args(tile, sample0: int, n_samples: int) -> list:
     """TILE_PARAMS of a sample pass of ``n_samples`` per pixel from ``sample0`` over ``tile``."""
     return TILE_PARAMS.bind(

@@ -29,7 +29,7 @@ from service.scene.tiles import Tile
 
 from ..device import Device, KernelLauncher
 from ..film import SampleBuffers
-from .kernel_binding import N_TILE_ARGS, camera_args, tile_args
+from .kernel_binding import N_TILE_ARGS, camera_args, scene_build_options, tile_args
 
 if TYPE_CHECKING:
     from ..geometry import GeometryArgs
@@ -62,7 +62,7 @@ class PathTracer:
         self.device = device
         self.scene = scene
         self.lanes = lanes or LANES
-        program = device.program(kernels.source("integrators/path.cl", f"#define LANES {self.lanes}\n{prelude}"), BUILD_OPTIONS)
+        program = device.program(kernels.source("integrators/path.cl", f"#define LANES {self.lanes}\n{prelude}"), BUILD_OPTIONS + scene_build_options(geometry_args, scene_args))
         self.kernel = cl.Kernel(program, "path_trace")
         integ = scene.integrator
         if not isinstance(integ, PathIntegrator):

@@ -18,7 +18,7 @@ from service.scene.tiles import Tile
 from ..device import Device
 from ..film import SampleBuffers
 from ..photon_map import PHOTON_DTYPE, PhotonGrid, build_grid, radius_for_pass
-from .kernel_binding import camera_args, tile_args
+from .kernel_binding import camera_args, scene_build_options, tile_args
 
 BUILD_OPTIONS = ("-cl-mad-enable",)
 MAX_NEAREST = 64  # PHOTON_MAX_NEAREST in photon_gather.cl
@@ -52,7 +52,7 @@ class PhotonTracer:
         self.device = device
         self.scene = scene
         self.integ = photon_settings(scene)
-        program = device.program(kernels.source("integrators/photon_trace.cl"), BUILD_OPTIONS)
+        program = device.program(kernels.source("integrators/photon_trace.cl"), BUILD_OPTIONS + scene_build_options(geometry_args, scene_args))
         self.kernel = cl.Kernel(program, "photon_trace")
         self.fixed_args = [*geometry_args, *scene_args, scene_sphere(bounds)]
         self._capacity = 0
@@ -125,7 +125,7 @@ class PhotonGatherer:
         self.device = device
         self.scene = scene
         self.integ = photon_settings(scene)
-        program = device.program(kernels.source("integrators/photon_gather.cl"), BUILD_OPTIONS)
+        program = device.program(kernels.source("integrators/photon_gather.cl"), BUILD_OPTIONS + scene_build_options(geometry_args, scene_args))
         self.kernel = cl.Kernel(program, "photon_gather")
         film = scene.film
         self.fixed_args = [

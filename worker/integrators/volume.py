@@ -29,7 +29,7 @@ from service.settings import get_settings
 from ..assets import AssetSource
 from ..device import Device, KernelLauncher
 from ..film import SampleBuffers
-from .kernel_binding import N_TILE_ARGS, camera_args, tile_args
+from .kernel_binding import N_TILE_ARGS, camera_args, scene_build_options, tile_args
 
 BUILD_OPTIONS = ("-cl-mad-enable",)
 
@@ -142,7 +142,7 @@ class VolumeCompositor:
         bz, by, bx = self.occupancy.shape
         lights = point_light_records(scene)
         self.lights_buf = cl.Buffer(device.ctx, ro, hostbuf=lights)
-        program = device.program(kernels.source("integrators/volume.cl"), BUILD_OPTIONS)
+        program = device.program(kernels.source("integrators/volume.cl"), BUILD_OPTIONS + scene_build_options(geometry_args, scene_args))
         self.kernel = cl.Kernel(program, "volume_render")
         film = scene.film
         f32, i32 = np.float32, np.int32
