@@ -2424,6 +2424,50 @@ components:
     BlinnPhong:
       additionalProperties: false
       properties:
+        normal_map:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'tangent-space normal map: RGB = (n + 1) / 2 with x along the surface''s +u tangent, y along +v, z
+            along the normal (OpenGL / glTF convention); linear data'
+          title: Normal Map
+        normal_scale:
+          default: 1.0
+          description: scales the normal map's x and y before normalising (glTF normalTexture.scale)
+          maximum: 100.0
+          minimum: 0.0
+          title: Normal Scale
+          type: number
+        opacity:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'alpha mask (cut-out, glTF alphaMode MASK): the image''s alpha channel, or its first channel if it
+            has none; the surface is absent where it is below `alpha_cutoff`, for every ray'
+          title: Opacity
+        alpha_cutoff:
+          default: 0.5
+          description: 'with `opacity`: cut out below this (glTF alphaCutoff)'
+          maximum: 1.0
+          minimum: 0.0
+          title: Alpha Cutoff
+          type: number
         type:
           const: blinn_phong
           default: blinn_phong
@@ -3020,6 +3064,50 @@ components:
     Conductor:
       additionalProperties: false
       properties:
+        normal_map:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'tangent-space normal map: RGB = (n + 1) / 2 with x along the surface''s +u tangent, y along +v, z
+            along the normal (OpenGL / glTF convention); linear data'
+          title: Normal Map
+        normal_scale:
+          default: 1.0
+          description: scales the normal map's x and y before normalising (glTF normalTexture.scale)
+          maximum: 100.0
+          minimum: 0.0
+          title: Normal Scale
+          type: number
+        opacity:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'alpha mask (cut-out, glTF alphaMode MASK): the image''s alpha channel, or its first channel if it
+            has none; the surface is absent where it is below `alpha_cutoff`, for every ray'
+          title: Opacity
+        alpha_cutoff:
+          default: 0.5
+          description: 'with `opacity`: cut out below this (glTF alphaCutoff)'
+          maximum: 1.0
+          minimum: 0.0
+          title: Alpha Cutoff
+          type: number
         type:
           const: conductor
           default: conductor
@@ -3337,6 +3425,50 @@ components:
     Dielectric:
       additionalProperties: false
       properties:
+        normal_map:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'tangent-space normal map: RGB = (n + 1) / 2 with x along the surface''s +u tangent, y along +v, z
+            along the normal (OpenGL / glTF convention); linear data'
+          title: Normal Map
+        normal_scale:
+          default: 1.0
+          description: scales the normal map's x and y before normalising (glTF normalTexture.scale)
+          maximum: 100.0
+          minimum: 0.0
+          title: Normal Scale
+          type: number
+        opacity:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'alpha mask (cut-out, glTF alphaMode MASK): the image''s alpha channel, or its first channel if it
+            has none; the surface is absent where it is below `alpha_cutoff`, for every ray'
+          title: Opacity
+        alpha_cutoff:
+          default: 0.5
+          description: 'with `opacity`: cut out below this (glTF alphaCutoff)'
+          maximum: 1.0
+          minimum: 0.0
+          title: Alpha Cutoff
+          type: number
         type:
           const: dielectric
           default: dielectric
@@ -3386,6 +3518,50 @@ components:
     Diffuse:
       additionalProperties: false
       properties:
+        normal_map:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'tangent-space normal map: RGB = (n + 1) / 2 with x along the surface''s +u tangent, y along +v, z
+            along the normal (OpenGL / glTF convention); linear data'
+          title: Normal Map
+        normal_scale:
+          default: 1.0
+          description: scales the normal map's x and y before normalising (glTF normalTexture.scale)
+          maximum: 100.0
+          minimum: 0.0
+          title: Normal Scale
+          type: number
+        opacity:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'alpha mask (cut-out, glTF alphaMode MASK): the image''s alpha channel, or its first channel if it
+            has none; the surface is absent where it is below `alpha_cutoff`, for every ray'
+          title: Opacity
+        alpha_cutoff:
+          default: 0.5
+          description: 'with `opacity`: cut out below this (glTF alphaCutoff)'
+          maximum: 1.0
+          minimum: 0.0
+          title: Alpha Cutoff
+          type: number
         type:
           const: diffuse
           default: diffuse
@@ -3699,6 +3875,50 @@ components:
     GltfPbr:
       additionalProperties: false
       properties:
+        normal_map:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'tangent-space normal map: RGB = (n + 1) / 2 with x along the surface''s +u tangent, y along +v, z
+            along the normal (OpenGL / glTF convention); linear data'
+          title: Normal Map
+        normal_scale:
+          default: 1.0
+          description: scales the normal map's x and y before normalising (glTF normalTexture.scale)
+          maximum: 100.0
+          minimum: 0.0
+          title: Normal Scale
+          type: number
+        opacity:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'alpha mask (cut-out, glTF alphaMode MASK): the image''s alpha channel, or its first channel if it
+            has none; the surface is absent where it is below `alpha_cutoff`, for every ray'
+          title: Opacity
+        alpha_cutoff:
+          default: 0.5
+          description: 'with `opacity`: cut out below this (glTF alphaCutoff)'
+          maximum: 1.0
+          minimum: 0.0
+          title: Alpha Cutoff
+          type: number
         type:
           const: gltf_pbr
           default: gltf_pbr
@@ -3751,6 +3971,34 @@ components:
           minimum: 0.01
           title: Roughness
           type: number
+        base_color_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'glTF baseColorTexture: multiplies `base_color` (a colour texture: sRGB for 8-bit images)'
+          title: Base Color Texture
+        metallic_roughness_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'glTF metallicRoughnessTexture (linear data): its G channel multiplies `roughness`, its B channel `metallic`'
+          title: Metallic Roughness Texture
       title: GltfPbr
       type: object
     ImageTexture:
@@ -4073,6 +4321,23 @@ components:
           default: null
           description: per-vertex texture coordinates (u, v)
           title: Uvs
+        tangents:
+          anyOf:
+          - items:
+              maxItems: 4
+              minItems: 4
+              prefixItems:
+              - type: number
+              - type: number
+              - type: number
+              - type: number
+              type: array
+            type: array
+          - type: 'null'
+          default: null
+          description: 'per-vertex tangents (x, y, z, w) for normal maps, object space: xyz along +u, the bitangent w cross(normal,
+            tangent) along +v (glTF''s TANGENT); none: computed at load (MikkTSpace convention)'
+          title: Tangents
         file:
           anyOf:
           - maxLength: 4096
@@ -4142,6 +4407,50 @@ components:
     Mirror:
       additionalProperties: false
       properties:
+        normal_map:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'tangent-space normal map: RGB = (n + 1) / 2 with x along the surface''s +u tangent, y along +v, z
+            along the normal (OpenGL / glTF convention); linear data'
+          title: Normal Map
+        normal_scale:
+          default: 1.0
+          description: scales the normal map's x and y before normalising (glTF normalTexture.scale)
+          maximum: 100.0
+          minimum: 0.0
+          title: Normal Scale
+          type: number
+        opacity:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'alpha mask (cut-out, glTF alphaMode MASK): the image''s alpha channel, or its first channel if it
+            has none; the surface is absent where it is below `alpha_cutoff`, for every ray'
+          title: Opacity
+        alpha_cutoff:
+          default: 0.5
+          description: 'with `opacity`: cut out below this (glTF alphaCutoff)'
+          maximum: 1.0
+          minimum: 0.0
+          title: Alpha Cutoff
+          type: number
         type:
           const: mirror
           default: mirror
@@ -4752,6 +5061,50 @@ components:
     RoughConductor:
       additionalProperties: false
       properties:
+        normal_map:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'tangent-space normal map: RGB = (n + 1) / 2 with x along the surface''s +u tangent, y along +v, z
+            along the normal (OpenGL / glTF convention); linear data'
+          title: Normal Map
+        normal_scale:
+          default: 1.0
+          description: scales the normal map's x and y before normalising (glTF normalTexture.scale)
+          maximum: 100.0
+          minimum: 0.0
+          title: Normal Scale
+          type: number
+        opacity:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'alpha mask (cut-out, glTF alphaMode MASK): the image''s alpha channel, or its first channel if it
+            has none; the surface is absent where it is below `alpha_cutoff`, for every ray'
+          title: Opacity
+        alpha_cutoff:
+          default: 0.5
+          description: 'with `opacity`: cut out below this (glTF alphaCutoff)'
+          maximum: 1.0
+          minimum: 0.0
+          title: Alpha Cutoff
+          type: number
         roughness:
           anyOf:
           - type: number
@@ -4763,9 +5116,9 @@ components:
             type: array
           - type: 'null'
           default: null
-          description: 'perceptual roughness r in [0.01, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the shading frame''s
-            first tangent, which follows the normal, not yet the surface''s uv). Give this, `alpha` or `alpha_u`/`alpha_v`;
-            none: alpha = 0.1 (Mitsuba''s default)'
+          description: 'perceptual roughness r in [0.01, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the surface''s
+            uv tangent where it has one: meshes, rectangles, spheres). Give this, `alpha` or `alpha_u`/`alpha_v`; none: alpha
+            = 0.1 (Mitsuba''s default)'
           title: Roughness
         alpha:
           anyOf:
@@ -4794,6 +5147,21 @@ components:
           default: null
           description: GGX alpha along the bitangent (with `alpha_u`)
           title: Alpha V
+        roughness_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: perceptual roughness r per point, in the texture's first channel (linear data), GGX alpha = r^2 (isotropic,
+            clamped to [0.01, 1]); instead of roughness, alpha and alpha_u/alpha_v
+          title: Roughness Texture
         type:
           const: rough_conductor
           default: rough_conductor
@@ -4931,6 +5299,50 @@ components:
     RoughDielectric:
       additionalProperties: false
       properties:
+        normal_map:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'tangent-space normal map: RGB = (n + 1) / 2 with x along the surface''s +u tangent, y along +v, z
+            along the normal (OpenGL / glTF convention); linear data'
+          title: Normal Map
+        normal_scale:
+          default: 1.0
+          description: scales the normal map's x and y before normalising (glTF normalTexture.scale)
+          maximum: 100.0
+          minimum: 0.0
+          title: Normal Scale
+          type: number
+        opacity:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'alpha mask (cut-out, glTF alphaMode MASK): the image''s alpha channel, or its first channel if it
+            has none; the surface is absent where it is below `alpha_cutoff`, for every ray'
+          title: Opacity
+        alpha_cutoff:
+          default: 0.5
+          description: 'with `opacity`: cut out below this (glTF alphaCutoff)'
+          maximum: 1.0
+          minimum: 0.0
+          title: Alpha Cutoff
+          type: number
         roughness:
           anyOf:
           - type: number
@@ -4942,9 +5354,9 @@ components:
             type: array
           - type: 'null'
           default: null
-          description: 'perceptual roughness r in [0.01, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the shading frame''s
-            first tangent, which follows the normal, not yet the surface''s uv). Give this, `alpha` or `alpha_u`/`alpha_v`;
-            none: alpha = 0.1 (Mitsuba''s default)'
+          description: 'perceptual roughness r in [0.01, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the surface''s
+            uv tangent where it has one: meshes, rectangles, spheres). Give this, `alpha` or `alpha_u`/`alpha_v`; none: alpha
+            = 0.1 (Mitsuba''s default)'
           title: Roughness
         alpha:
           anyOf:
@@ -4973,6 +5385,21 @@ components:
           default: null
           description: GGX alpha along the bitangent (with `alpha_u`)
           title: Alpha V
+        roughness_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: perceptual roughness r per point, in the texture's first channel (linear data), GGX alpha = r^2 (isotropic,
+            clamped to [0.01, 1]); instead of roughness, alpha and alpha_u/alpha_v
+          title: Roughness Texture
         type:
           const: rough_dielectric
           default: rough_dielectric
@@ -5073,6 +5500,50 @@ components:
     RoughPlastic:
       additionalProperties: false
       properties:
+        normal_map:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'tangent-space normal map: RGB = (n + 1) / 2 with x along the surface''s +u tangent, y along +v, z
+            along the normal (OpenGL / glTF convention); linear data'
+          title: Normal Map
+        normal_scale:
+          default: 1.0
+          description: scales the normal map's x and y before normalising (glTF normalTexture.scale)
+          maximum: 100.0
+          minimum: 0.0
+          title: Normal Scale
+          type: number
+        opacity:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'alpha mask (cut-out, glTF alphaMode MASK): the image''s alpha channel, or its first channel if it
+            has none; the surface is absent where it is below `alpha_cutoff`, for every ray'
+          title: Opacity
+        alpha_cutoff:
+          default: 0.5
+          description: 'with `opacity`: cut out below this (glTF alphaCutoff)'
+          maximum: 1.0
+          minimum: 0.0
+          title: Alpha Cutoff
+          type: number
         roughness:
           anyOf:
           - type: number
@@ -5084,9 +5555,9 @@ components:
             type: array
           - type: 'null'
           default: null
-          description: 'perceptual roughness r in [0.01, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the shading frame''s
-            first tangent, which follows the normal, not yet the surface''s uv). Give this, `alpha` or `alpha_u`/`alpha_v`;
-            none: alpha = 0.1 (Mitsuba''s default)'
+          description: 'perceptual roughness r in [0.01, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the surface''s
+            uv tangent where it has one: meshes, rectangles, spheres). Give this, `alpha` or `alpha_u`/`alpha_v`; none: alpha
+            = 0.1 (Mitsuba''s default)'
           title: Roughness
         alpha:
           anyOf:
@@ -5115,6 +5586,21 @@ components:
           default: null
           description: GGX alpha along the bitangent (with `alpha_u`)
           title: Alpha V
+        roughness_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: perceptual roughness r per point, in the texture's first channel (linear data), GGX alpha = r^2 (isotropic,
+            clamped to [0.01, 1]); instead of roughness, alpha and alpha_u/alpha_v
+          title: Roughness Texture
         type:
           const: rough_plastic
           default: rough_plastic
@@ -5661,6 +6147,50 @@ components:
     ThinDielectric:
       additionalProperties: false
       properties:
+        normal_map:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'tangent-space normal map: RGB = (n + 1) / 2 with x along the surface''s +u tangent, y along +v, z
+            along the normal (OpenGL / glTF convention); linear data'
+          title: Normal Map
+        normal_scale:
+          default: 1.0
+          description: scales the normal map's x and y before normalising (glTF normalTexture.scale)
+          maximum: 100.0
+          minimum: 0.0
+          title: Normal Scale
+          type: number
+        opacity:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'alpha mask (cut-out, glTF alphaMode MASK): the image''s alpha channel, or its first channel if it
+            has none; the surface is absent where it is below `alpha_cutoff`, for every ray'
+          title: Opacity
+        alpha_cutoff:
+          default: 0.5
+          description: 'with `opacity`: cut out below this (glTF alphaCutoff)'
+          maximum: 1.0
+          minimum: 0.0
+          title: Alpha Cutoff
+          type: number
         type:
           const: thin_dielectric
           default: thin_dielectric

@@ -303,7 +303,7 @@ def test_kernel_args_match_geometry_params(dev):
 
     geo = GeometryBuffers.build(np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0]]], np.float32), np.zeros((0, 4), np.float32))
     args = geo.upload(dev).kernel_args
-    assert [type(a) for a in args] == [cl.Buffer, cl.Buffer, np.int32, np.int32, np.int32]
+    assert [type(a) for a in args] == [cl.Buffer, cl.Buffer, cl.Buffer, np.int32, np.int32, np.int32]  # nodes, prims, masks
     src = kernels.source("geometry/scene_intersect.cl")
     assert "__global const float* restrict geom_nodes" in src and "int geom_n_spheres" in src
 

@@ -194,6 +194,16 @@ def test_an_alpha_mask_hides_the_cut_out_part_from_camera_and_shadow_rays():
     np.testing.assert_allclose(got[clear], lit, rtol=1e-4)
 
 
+def test_the_photon_mapper_sees_the_mask_as_the_path_tracer_does():
+    """Photons and the gather's shadow rays go through the cut-out half; the opaque half blocks them."""
+    W = 24
+    d = masked_scene(W)
+    d["integrator"] = {"type": "photon", "spp": 1, "photons": 20000}
+    got = render(d)[..., 0]
+    path = render(masked_scene(W))[..., 0]
+    np.testing.assert_allclose(got, path, atol=0.01 * path.max())  # the direct light: the same shadow rays
+
+
 def test_the_geometry_cores_queries_skip_cut_out_hits():
     """scene_intersect / scene_occluded (the photon and volume integrators' queries) through RayQueries."""
     from worker.device import default_device
