@@ -287,12 +287,20 @@ def test_anisotropic_roughness_follows_the_uv_tangent():
         ),
         ({"type": "diffuse", "normal_map": constant((0.5, 0.5, 1.0))}, "photon", "material.normal_map: integrator.type photon"),
         ({"type": "diffuse", "alpha_cutoff": 1.5}, "path", "alpha_cutoff"),
+        ("emission_texture", "path", "emission_texture: multiplies emission, which is not given"),
+        ("emission_texture", "volume", "shapes[0].emission_texture: integrator.type volume"),
     ],
 )
 def test_map_errors_name_the_field(material, integrator, message):
-    d = floor_scene(material, [sun(0.0)])
+    d = floor_scene({"type": "diffuse"} if material == "emission_texture" else material, [sun(0.0)])
+    if material == "emission_texture":
+        d["shapes"][0]["emission_texture"] = HALF
+        if integrator != "path":
+            d["shapes"][0]["emission"] = 1.0
     if integrator == "photon":
         d["integrator"] = {"type": "photon", "spp": 1}
+    if integrator == "volume":
+        d["integrator"] = {"type": "volume", "spp": 1}
     with pytest.raises(SceneError) as e:
         validate_scene(d)
     assert message in str(e.value)
@@ -304,3 +312,67 @@ def test_mesh_tangents_must_match_the_vertices():
     with pytest.raises(SceneError) as e:
         validate_scene(d)
     assert "tangents: must have one entry per vertex" in str(e.value)
+
+
+HALF = {"type": "checkerboard", "color0": 1.0, "color1": 0.0, "checks": [2, 1]}  # 1 where u < 0.5, else 0
+
+
+def test_an_emission_texture_is_seen_where_it_is():
+    """Looking up at a downward emitter (+u along +x; the image's right is -x): E0 over x < 0, black over x > 0."""
+    light = {"type": "rectangle", "material": {"type": "diffuse", "reflectance": 0.0}, "emission": 4.0, "emission_texture": HALF,
+             "transform": [{"rotate_x": 90}, {"translate": [0, 1, 0]}]}
+    cam = {"type": "orthographic", "eye": [0, -2, 0], "target": [0, 1, 0], "up": [0, 0, -1], "film_width": 2.0}
+    got = render(scene([light], cam=cam, width=16, height=16, spp=1, max_depth=1))[..., 0]
+    np.testing.assert_allclose(got[:, 9:], 4.0, rtol=1e-6)
+    np.testing.assert_allclose(got[:, :7], 0.0, atol=1e-7)
+
+
+def test_an_emission_texture_lights_as_the_emitter_it_describes():
+    """A 2 x 2 emitter whose texture is 1 on one half and 0 on the other lights the floor as a 1 x 2
+    emitter over that half does: next-event estimation samples it with the texture (BSDF-sampled hits too)."""
+
+    def picture(light: dict) -> np.ndarray:
+        d = floor_scene({"type": "diffuse", "reflectance": RHO}, [], width=16, spp=64, film=8.0, extra=[light])
+        d["integrator"]["max_depth"] = 2
+        return render(d)[..., 0]
+
+    down = [{"rotate_x": 90}, {"translate": [0, 1.0, 0]}]
+    textured = picture({"type": "rectangle", "material": {"type": "diffuse", "reflectance": 0.0}, "emission": 3.0,
+                        "emission_texture": HALF, "transform": down})
+    half = picture({"type": "rectangle", "material": {"type": "diffuse", "reflectance": 0.0}, "emission": 3.0,
+                    "transform": [{"scale": [0.5, 1, 1]}, {"translate": [-0.5, 0, 0]}, *down]})
+    centres = (np.arange(16) + 0.5) / 16 * 8 - 4
+    z, x = np.meshgrid(centres, centres, indexing="ij")
+    # not under the emitters (the camera sees their black backs), nor next to them (grazing light: the noisiest pixels)
+    outside = np.hypot(np.maximum(np.abs(x) - 1, 0), np.maximum(np.abs(z) - 1, 0)) > 0.9
+    a, b = textured[outside], half[outside]
+    assert b.mean() > 0.01 and a[x[outside] < 0].mean() > 2 * a[x[outside] > 0].mean()  # lit from the emitting half
+    np.testing.assert_allclose(a.mean(), b.mean(), rtol=0.03)
+    np.testing.assert_allclose(a, b, rtol=0.5, atol=0.05 * b.max())  # 64 spp: pixel noise up to ~40 %
+
+
+def test_the_committed_example_maps_are_what_their_script_writes_and_the_example_uses_them():
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    import OpenImageIO as oiio
+
+    from worker.assets import AssetSource
+    from worker.scene_compile import compile_scene
+
+    examples = Path(__file__).resolve().parents[1] / "examples"
+    spec = importlib.util.spec_from_file_location("make_material_maps", examples / "textures" / "make_material_maps.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    for name, pixels in (("roughness-stripes.png", mod.roughness_stripes()), ("normal-bumps.png", mod.normal_bumps())):
+        committed = np.asarray(oiio.ImageBuf(str(examples / "textures" / name)).get_pixels(oiio.UINT8))
+        np.testing.assert_array_equal(committed.reshape(pixels.shape), pixels)
+    normals = mod.normal_bumps().astype(np.float64) / 255 * 2 - 1
+    assert np.abs(np.linalg.norm(normals, axis=-1) - 1).max() < 0.02 and normals[..., 2].min() > 0.3  # unit, facing out
+    d = json.loads((examples / "materials.json").read_text())
+    sc = validate_scene(d)
+    cs = compile_scene(sc, AssetSource(base_dir=examples))
+    assert len(cs.material_maps) == 3  # the striped roughness, the normal map, the brushed aluminium's uv frame
+    assert {"striped-silver", "bumpy-plastic"} <= set(d["materials"])

@@ -115,6 +115,11 @@ class CompiledScene:
     alpha_masks: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
 
     @property
+    def has_surface_maps(self) -> bool:
+        """Whether a material has maps or an emitter a texture: programs need -DSCENE_MAPS."""
+        return bool(len(self.material_maps)) or bool(len(self.emissions) and np.any(self.emissions[:, 3] > 0))
+
+    @property
     def tri_normals_and_tangents(self) -> np.ndarray:
         """tri_normals, then the vertex tangents' rows (TRI_UV.tangents indexes them)."""
         if not len(self.tri_tangents):
@@ -393,6 +398,7 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
     n_tris = 0
     spheres, sphere_info = [], []
     emissions: list[tuple[float, float, float]] = []
+    emission_textures: list[float] = []  # per emission: texture index + 1, or 0
     for si, shape in enumerate(scene.shapes):
         mat = material_index(shape, si)
         emission = -1
@@ -401,6 +407,11 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
         if shape.is_emitter() and shape.emission is not None:
             emission = len(emissions)
             emissions.append(shape.emission)
+            tex = 0.0
+            if shape.emission_texture is not None:  # looked up at the hit's (u, v): kernels/scene/surface_maps.cl
+                tex = 1.0 + atlas.add(shape.emission_texture, assets, max_texture_texels, f"shapes[{si}].emission_texture")
+                flags |= PRIM_FLAG_TEXTURED
+            emission_textures.append(tex)
         if isinstance(shape, Sphere):
             c, r = shape.world_center_radius()
             spheres.append((*c, r))
@@ -460,6 +471,7 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
     emissions_a = np.zeros((len(emissions), 4), np.float32)
     if emissions:
         emissions_a[:, :3] = emissions
+        emissions_a[:, 3] = emission_textures
 
     envmap = environment_image(scene, assets, max_texture_texels)
     lights, power = _lights(scene, triangles, tri_info, spheres_a, sphere_info_a, emissions_a, envmap)

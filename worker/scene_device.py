@@ -58,5 +58,5 @@ class SceneBuffers:
         self.buffers = list(values.values())
         values.update(n_lights=np.int32(cs.n_lights), env_light=np.int32(cs.env_light), n_materials=np.int32(len(cs.materials)))
         self.kernel_args = SceneArgs(SCENE_DATA_PARAMS.bind(values))
-        self.kernel_args.build_options = ("-DSCENE_MAPS",) if len(cs.material_maps) else ()
+        self.kernel_args.build_options = ("-DSCENE_MAPS",) if cs.has_surface_maps else ()
         self.nbytes = sum(b.size for b in self.buffers)

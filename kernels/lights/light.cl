@@ -273,6 +273,9 @@ inline li light_sample(const SceneData* sd, lv3 x, lf u_sel, lv2 u, LightSample*
     ls->wi = v3_scale(d, inv);
     ls->dist = dist;
     ls->Le = hd.Le;
+#ifdef SCENE_MAPS
+    ls->Le = v3_mul(ls->Le, light_emission_scale(sd, type, index, p));  // a textured emitter (scene/surface_maps.cl)
+#endif
     ls->pdf = pdf;
     // One-sided emitters radiate along their normal only.
     li area = (type == LIGHT_TRIANGLE) | (type == LIGHT_SPHERE);

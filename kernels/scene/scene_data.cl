@@ -204,11 +204,18 @@ inline Material scene_material(const SceneData* sd, li index) {
     return material_load_from(sd->materials, MATERIAL_TABLES(sd) ? LT_ROW(sd, LT_MAT) : 0, index);
 }
 
+#ifdef SCENE_MAPS
+#include "scene/surface_maps.cl"
+#endif
+
 // Radiance leaving an emitting surface toward w (unit, pointing away from it).
 inline lv3 surface_emission(const SceneData* sd, const Surface* s, lv3 w) {
     li emits = (s->emission >= 0) & ((v3_dot(s->ng, w) > 0.0f) | ((s->flags & PRIM_FLAG_EMIT_TWO_SIDED) != 0));
     lv3 Le = v3_splat(LF(0.0f));
     if (lany(emits)) Le = v3_sel(emits, gather_f3(sd->emissions, emits ? s->emission : LI(0)), Le);
+#ifdef SCENE_MAPS
+    if (lany(emits)) Le = v3_mul(Le, emission_texture_scale(sd, emits ? s->emission : LI(-1), s->uv));
+#endif
     return Le;
 }
 
@@ -217,10 +224,6 @@ inline lv3 offset_origin(lv3 p, lv3 ng, lv3 w) {
     lf eps = 2.0e-5f * (1.0f + v3_max3(v3_abs(p)));
     return v3_madd(p, ng, v3_dot(w, ng) >= 0.0f ? eps : -eps);
 }
-
-#ifdef SCENE_MAPS
-#include "scene/surface_maps.cl"
-#endif
 
 #if LANES == 1
 inline Surface surface_at(const SceneData* sd, const Ray* ray, const Hit* hit) {

@@ -11,9 +11,55 @@
 // take dp/du of their (u, v) (textures/texture_lookup.cl: sphere_uv), (n.z, 0, -n.x) for
 // the outward normal n; then Gram-Schmidt against the shading normal. The bitangent is
 // sign x (n x t), along +v.
+// An emitter's texture (a shape's emission_texture) multiplies its radiance where a ray
+// hits it (surface_emission) and where next-event estimation samples it (light_sample:
+// light_emission_scale); the emissions buffer's fourth word holds its index + 1.
 // Lane-generic (core/lanes.cl).
 #ifndef SCENE_SURFACE_MAPS_CL
 #define SCENE_SURFACE_MAPS_CL
+
+// The factor of emission `em` (per lane; < 0: none) at (u, v): its texture there, else 1.
+inline lv3 emission_texture_scale(const SceneData* sd, li em, lv2 uv) {
+    const li tex = em >= 0 ? lf_to_li(gather_f4(sd->emissions, em >= 0 ? em : LI(0)).w) - 1 : LI(-1);
+    const li has = tex >= 0;
+    lv3 k = v3_splat(LF(1.0f));
+    if (lany(has)) k = v3_sel(has, texture_eval(sd->texels, sd->tex_info, sd->tex_levels, has ? tex : LI(0), uv, LF(0.0f)), k);
+    return k;
+}
+
+// The emission factor at point p of the emitting triangle or sphere `index` of a light of
+// type `type` (LIGHT_TRIANGLE / LIGHT_SPHERE; other lanes: 1): its (u, v) from p.
+inline lv3 light_emission_scale(const SceneData* sd, li type, li index, lv3 p) {
+    const li tri = type == LIGHT_TRIANGLE, sph = type == LIGHT_SPHERE;
+    li em = LI(-1);
+    if (lany(tri)) em = tri ? gather_i4(sd->tri_info, tri ? index : LI(0)).z : em;
+    if (lany(sph)) em = sph ? gather_i4(sd->sphere_info, sph ? index : LI(0)).z : em;
+    const li tex = em >= 0 ? lf_to_li(gather_f4(sd->emissions, em >= 0 ? em : LI(0)).w) - 1 : LI(-1);
+    if (!lany(tex >= 0)) return v3_splat(LF(1.0f));
+    lv2 uv = v2(LF(0.0f), LF(0.0f));
+    const li ttri = tri & (tex >= 0);
+    if (lany(ttri)) {  // p's barycentrics in the triangle, then its vertices' (u, v)
+        const li i = ttri ? index : LI(0);
+        const lv3 p0 = gather_f3(sd->tri_verts, 3 * i);
+        const lv3 e1 = v3_sub(gather_f3(sd->tri_verts, 3 * i + 1), p0), e2 = v3_sub(gather_f3(sd->tri_verts, 3 * i + 2), p0);
+        const lv3 q = v3_sub(p, p0);
+        const lf d00 = v3_dot(e1, e1), d01 = v3_dot(e1, e2), d11 = v3_dot(e2, e2), d20 = v3_dot(q, e1), d21 = v3_dot(q, e2);
+        const lf den = d00 * d11 - d01 * d01;
+        const lf inv = den > 0.0f ? 1.0f / den : LF(0.0f);
+        const lf b1 = (d11 * d20 - d01 * d21) * inv, b2 = (d00 * d21 - d01 * d20) * inv, b0 = 1.0f - b1 - b2;
+        const li w = TRI_UV_WORDS * i;
+        const lf tu = b0 * gather_f(sd->tri_uvs, w) + b1 * gather_f(sd->tri_uvs, w + 2) + b2 * gather_f(sd->tri_uvs, w + 4);
+        const lf tv = b0 * gather_f(sd->tri_uvs, w + 1) + b1 * gather_f(sd->tri_uvs, w + 3) + b2 * gather_f(sd->tri_uvs, w + 5);
+        uv = v2(ttri ? tu : uv.x, ttri ? tv : uv.y);
+    }
+    const li tsph = sph & (tex >= 0);
+    if (lany(tsph)) {
+        const lv4 c = gather_f4(sd->spheres, tsph ? index : LI(0));
+        const lv2 suv = sphere_uv(v3_scale(v3_sub(p, v4_xyz(c)), 1.0f / c.w));  // the outward normal
+        uv = v2(tsph ? suv.x : uv.x, tsph ? suv.y : uv.y);
+    }
+    return emission_texture_scale(sd, (tex >= 0) ? em : LI(-1), uv);
+}
 
 // The unit tangent along +u at the hit (prim, barycentrics u v) orthogonal to the unit n, the
 // bitangent's sign in *sign; *ok: the lanes that have one (a degenerate one falls back).

@@ -122,6 +122,11 @@ class Scene(ContractModel):
             for loc, m in where
             if m.type in NEW_TYPES
         ]
+        out += [
+            ((f"shapes[{i}].emission_texture",), f"integrator.type {self.integrator.type}: emission_texture is not supported (use integrator.type path)")
+            for i, s in enumerate(self.shapes)
+            if s.emission_texture is not None
+        ]
         # the surface maps but opacity (which the geometry core applies to every ray) need the path tracer's shading
         for loc, m in where:
             if m.type in NEW_TYPES:
@@ -197,6 +202,9 @@ class Scene(ContractModel):
             if not isinstance(s.material, str):
                 for key, t in material_textures(s.material):
                     out.append((".".join((f"shapes[{i}].material", *key)), ("shapes", i, "material", *key), t))
+        for i, s in enumerate(self.shapes):
+            if s.emission_texture is not None:
+                out.append((f"shapes[{i}].emission_texture", ("shapes", i, "emission_texture"), s.emission_texture))
         return out
 
     def texture_file_refs(self) -> list[tuple[str, tuple, str]]:

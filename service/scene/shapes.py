@@ -45,6 +45,7 @@ from pydantic import Discriminator, Field, Tag, ValidationInfo, model_validator
 from . import tessellation_bounds as tb
 from .limits import limits_of
 from .materials import Material
+from .textures import Texture
 from .transforms import Transform, compose, transform_points
 from .types import ContractModel, Emission, Sha256, Vec3, external_format
 
@@ -59,6 +60,11 @@ class ShapeBase(ContractModel):
         description="emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side; "
         "makes the shape an area light",
     )
+    emission_texture: Texture | None = Field(
+        default=None,
+        description="multiplies `emission` per point at the surface's (u, v) (glTF's emissiveTexture; a colour texture: "
+        "8-bit images are sRGB); the path tracer only",
+    )
     emission_two_sided: bool = Field(default=False, description="emit from both sides; false: from the front side only")
     flip_normals: bool = Field(default=False, description="turn the front side (the normal, and the side that emits) around")
     transform: Transform | None = Field(default=None, description="object-to-world steps, applied in the order written")
@@ -69,6 +75,12 @@ class ShapeBase(ContractModel):
 
     def is_emitter(self) -> bool:
         return self.emission is not None and max(self.emission) > 0.0
+
+    @model_validator(mode="after")
+    def _emission_texture(self):
+        if self.emission_texture is not None and self.emission is None:
+            raise ValueError("emission_texture: multiplies emission, which is not given")
+        return self
 
 
 class Mesh(ShapeBase):
