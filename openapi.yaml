@@ -2132,6 +2132,21 @@ components:
           description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
             makes the shape an area light
           title: Emission
+        emission_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'multiplies `emission` per point at the surface''s (u, v) (glTF''s emissiveTexture; a colour texture:
+            8-bit images are sRGB); the path tracer only'
+          title: Emission Texture
         emission_two_sided:
           default: false
           description: 'emit from both sides; false: from the front side only'
@@ -2307,6 +2322,21 @@ components:
           description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
             makes the shape an area light
           title: Emission
+        emission_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'multiplies `emission` per point at the surface''s (u, v) (glTF''s emissiveTexture; a colour texture:
+            8-bit images are sRGB); the path tracer only'
+          title: Emission Texture
         emission_two_sided:
           default: false
           description: 'emit from both sides; false: from the front side only'
@@ -2669,6 +2699,21 @@ components:
           description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
             makes the shape an area light
           title: Emission
+        emission_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'multiplies `emission` per point at the surface''s (u, v) (glTF''s emissiveTexture; a colour texture:
+            8-bit images are sRGB); the path tracer only'
+          title: Emission Texture
         emission_two_sided:
           default: false
           description: 'emit from both sides; false: from the front side only'
@@ -3283,6 +3328,21 @@ components:
           description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
             makes the shape an area light
           title: Emission
+        emission_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'multiplies `emission` per point at the surface''s (u, v) (glTF''s emissiveTexture; a colour texture:
+            8-bit images are sRGB); the path tracer only'
+          title: Emission Texture
         emission_two_sided:
           default: false
           description: 'emit from both sides; false: from the front side only'
@@ -4223,6 +4283,21 @@ components:
           description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
             makes the shape an area light
           title: Emission
+        emission_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'multiplies `emission` per point at the surface''s (u, v) (glTF''s emissiveTexture; a colour texture:
+            8-bit images are sRGB); the path tracer only'
+          title: Emission Texture
         emission_two_sided:
           default: false
           description: 'emit from both sides; false: from the front side only'
@@ -4829,6 +4904,21 @@ components:
           description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
             makes the shape an area light
           title: Emission
+        emission_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'multiplies `emission` per point at the surface''s (u, v) (glTF''s emissiveTexture; a colour texture:
+            8-bit images are sRGB); the path tracer only'
+          title: Emission Texture
         emission_two_sided:
           default: false
           description: 'emit from both sides; false: from the front side only'
@@ -4984,6 +5074,21 @@ components:
           description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
             makes the shape an area light
           title: Emission
+        emission_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'multiplies `emission` per point at the surface''s (u, v) (glTF''s emissiveTexture; a colour texture:
+            8-bit images are sRGB); the path tracer only'
+          title: Emission Texture
         emission_two_sided:
           default: false
           description: 'emit from both sides; false: from the front side only'
@@ -5826,6 +5931,21 @@ components:
           description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
             makes the shape an area light
           title: Emission
+        emission_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'multiplies `emission` per point at the surface''s (u, v) (glTF''s emissiveTexture; a colour texture:
+            8-bit images are sRGB); the path tracer only'
+          title: Emission Texture
         emission_two_sided:
           default: false
           description: 'emit from both sides; false: from the front side only'
@@ -6088,6 +6208,21 @@ components:
           description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
             makes the shape an area light
           title: Emission
+        emission_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'multiplies `emission` per point at the surface''s (u, v) (glTF''s emissiveTexture; a colour texture:
+            8-bit images are sRGB); the path tracer only'
+          title: Emission Texture
         emission_two_sided:
           default: false
           description: 'emit from both sides; false: from the front side only'

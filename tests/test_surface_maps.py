@@ -319,8 +319,13 @@ HALF = {"type": "checkerboard", "color0": 1.0, "color1": 0.0, "checks": [2, 1]} 
 
 def test_an_emission_texture_is_seen_where_it_is():
     """Looking up at a downward emitter (+u along +x; the image's right is -x): E0 over x < 0, black over x > 0."""
-    light = {"type": "rectangle", "material": {"type": "diffuse", "reflectance": 0.0}, "emission": 4.0, "emission_texture": HALF,
-             "transform": [{"rotate_x": 90}, {"translate": [0, 1, 0]}]}
+    light = {
+        "type": "rectangle",
+        "material": {"type": "diffuse", "reflectance": 0.0},
+        "emission": 4.0,
+        "emission_texture": HALF,
+        "transform": [{"rotate_x": 90}, {"translate": [0, 1, 0]}],
+    }
     cam = {"type": "orthographic", "eye": [0, -2, 0], "target": [0, 1, 0], "up": [0, 0, -1], "film_width": 2.0}
     got = render(scene([light], cam=cam, width=16, height=16, spp=1, max_depth=1))[..., 0]
     np.testing.assert_allclose(got[:, 9:], 4.0, rtol=1e-6)
@@ -337,10 +342,23 @@ def test_an_emission_texture_lights_as_the_emitter_it_describes():
         return render(d)[..., 0]
 
     down = [{"rotate_x": 90}, {"translate": [0, 1.0, 0]}]
-    textured = picture({"type": "rectangle", "material": {"type": "diffuse", "reflectance": 0.0}, "emission": 3.0,
-                        "emission_texture": HALF, "transform": down})
-    half = picture({"type": "rectangle", "material": {"type": "diffuse", "reflectance": 0.0}, "emission": 3.0,
-                    "transform": [{"scale": [0.5, 1, 1]}, {"translate": [-0.5, 0, 0]}, *down]})
+    textured = picture(
+        {
+            "type": "rectangle",
+            "material": {"type": "diffuse", "reflectance": 0.0},
+            "emission": 3.0,
+            "emission_texture": HALF,
+            "transform": down,
+        }
+    )
+    half = picture(
+        {
+            "type": "rectangle",
+            "material": {"type": "diffuse", "reflectance": 0.0},
+            "emission": 3.0,
+            "transform": [{"scale": [0.5, 1, 1]}, {"translate": [-0.5, 0, 0]}, *down],
+        }
+    )
     centres = (np.arange(16) + 0.5) / 16 * 8 - 4
     z, x = np.meshgrid(centres, centres, indexing="ij")
     # not under the emitters (the camera sees their black backs), nor next to them (grazing light: the noisiest pixels)

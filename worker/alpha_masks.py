@@ -40,7 +40,11 @@ def opacity_image(texture, assets: AssetSource | None) -> tuple[np.ndarray, tupl
 
 
 def alpha_mask_buffer(
-    material_models: list, tri_material: np.ndarray, tri_uvs: np.ndarray, spheres: np.ndarray, sphere_material: np.ndarray,
+    material_models: list,
+    tri_material: np.ndarray,
+    tri_uvs: np.ndarray,
+    spheres: np.ndarray,
+    sphere_material: np.ndarray,
     assets: AssetSource | None,
 ) -> np.ndarray:
     """The masks buffer (float32 words), or an empty array when no material has an opacity texture.

@@ -40,13 +40,13 @@ from service.scene.meshfile import load_mesh
 from service.scene.shapes import Box, Mesh, Quad, Rectangle, Sphere
 from service.scene.transforms import transform_normals, transform_points
 
+from .alpha_masks import alpha_mask_buffer
 from .assets import AssetSource
 from .fresnel_diffuse import diffuse_fresnel_reflectance
 from .geometry import find_parallelograms
-from .tessellation import needs_tessellation, tessellate_shape
-from .alpha_masks import alpha_mask_buffer
 from .surface_maps import link_maps, maps_record, needs_tangents
 from .tangents import transform_tangents, vertex_tangents
+from .tessellation import needs_tessellation, tessellate_shape
 from .texture_atlas import TextureAtlas
 
 # The device codes and records (kernels/layout/): the contract names types, the worker codes them.
@@ -491,7 +491,9 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
     materials_a = np.asarray(records, np.float32).reshape(-1, 4, 4) if records else np.zeros((1, 4, 4), np.float32)
     tri_tangents, tangent_rows = np.zeros((0, 3, 4), np.float32), None
     if any(t is not None for t in tan_chunks):
-        tri_tangents = np.concatenate([t if t is not None else np.zeros((len(c), 3, 4)) for t, c in zip(tan_chunks, tri_chunks, strict=True)])
+        tri_tangents = np.concatenate(
+            [t if t is not None else np.zeros((len(c), 3, 4)) for t, c in zip(tan_chunks, tri_chunks, strict=True)]
+        )
         needed = np.concatenate([np.full(len(c), t is not None) for t, c in zip(tan_chunks, tri_chunks, strict=True)])
         # rows of tri_normals_and_tangents: the tangents follow the 3 normals per triangle
         tangent_rows = np.where(needed, 3 * len(triangles) + 3 * np.arange(len(triangles)), -1).astype(np.int32)

@@ -63,9 +63,9 @@ class TextureAtlas:
             if self._source(texture) not in self._images:
                 from service.scene.texturefile import load_texture
 
-                data = (assets or AssetSource()).source_bytes(texture.file, texture.asset)
+                source = (assets or AssetSource()).source_bytes(texture.file, texture.asset)
                 assert texture.format is not None, "ImageTexture's validator fills in the format"
-                image = load_texture(data, texture.format, texture.colorspace)
+                image = load_texture(source, texture.format, texture.colorspace)
                 total = self._base_texels + image.shape[0] * image.shape[1]
                 if total > max_texels:
                     raise TextureLimitError(f"{where}: the textures' {total} texels exceed the limit max_texture_texels={max_texels}")

@@ -24,7 +24,14 @@ ALPHA_PRIM = packed(
 ALPHA_IMAGE = packed(
     "AlphaImageRecord",
     "ALPHA_IMAGE",
-    [("offset", "int", 1, "word of the first texel"), ("width", "int", 1), ("height", "int", 1), ("flags", "int", 1, "1: the nearest texel, else bilinear"), ("scale", "float", 2), ("pad2", "float", 2)],
+    [
+        ("offset", "int", 1, "word of the first texel"),
+        ("width", "int", 1),
+        ("height", "int", 1),
+        ("flags", "int", 1, "1: the nearest texel, else bilinear"),
+        ("scale", "float", 2),
+        ("pad2", "float", 2),
+    ],
 )
 
 FAMILY = (ALPHA_PRIM, ALPHA_IMAGE)

@@ -78,7 +78,6 @@ from .conductor_presets import conductor_preset, names
 from .textures import Reflectance, Texture
 from .types import RGB, Albedo, ContractModel
 
-
 MAP_FIELDS = ("normal_map", "opacity", "roughness_texture", "metallic_roughness_texture", "base_color_texture")
 """The surface-map fields: the photon and volume integrators refuse all but `opacity` (scene.py)."""
 

@@ -123,7 +123,10 @@ class Scene(ContractModel):
             if m.type in NEW_TYPES
         ]
         out += [
-            ((f"shapes[{i}].emission_texture",), f"integrator.type {self.integrator.type}: emission_texture is not supported (use integrator.type path)")
+            (
+                (f"shapes[{i}].emission_texture",),
+                f"integrator.type {self.integrator.type}: emission_texture is not supported (use integrator.type path)",
+            )
             for i, s in enumerate(self.shapes)
             if s.emission_texture is not None
         ]
@@ -133,7 +136,9 @@ class Scene(ContractModel):
                 continue
             for name in MAP_FIELDS:
                 if name != "opacity" and getattr(m, name, None) is not None:
-                    out.append(((f"{loc}.{name}",), f"integrator.type {self.integrator.type}: {name} is not supported (use integrator.type path)"))
+                    out.append(
+                        ((f"{loc}.{name}",), f"integrator.type {self.integrator.type}: {name} is not supported (use integrator.type path)")
+                    )
         return out
 
     # -- derived facts -------------------------------------------------------------

@@ -149,10 +149,10 @@ class Mesh(ShapeBase):
                 if not np.all(np.isfinite(np.asarray(self.uvs, np.float64))):
                     raise ValueError("uvs: must be finite numbers")
             if self.tangents is not None:
-                t = np.asarray(self.tangents, np.float64)
-                if len(t) != len(self.vertices):
+                tangents = np.asarray(self.tangents, np.float64)
+                if len(tangents) != len(self.vertices):
                     raise ValueError("tangents: must have one entry per vertex")
-                if not np.all(np.isfinite(t)):
+                if not np.all(np.isfinite(tangents)):
                     raise ValueError("tangents: must be finite numbers")
                 if self.subdivide:
                     raise ValueError("tangents: not with subdivide (the subdivided surface's tangents are computed)")

@@ -62,7 +62,10 @@ class PathTracer:
         self.device = device
         self.scene = scene
         self.lanes = lanes or LANES
-        program = device.program(kernels.source("integrators/path.cl", f"#define LANES {self.lanes}\n{prelude}"), BUILD_OPTIONS + scene_build_options(geometry_args, scene_args))
+        program = device.program(
+            kernels.source("integrators/path.cl", f"#define LANES {self.lanes}\n{prelude}"),
+            BUILD_OPTIONS + scene_build_options(geometry_args, scene_args),
+        )
         self.kernel = cl.Kernel(program, "path_trace")
         integ = scene.integrator
         if not isinstance(integ, PathIntegrator):

@@ -52,7 +52,9 @@ class PhotonTracer:
         self.device = device
         self.scene = scene
         self.integ = photon_settings(scene)
-        program = device.program(kernels.source("integrators/photon_trace.cl"), BUILD_OPTIONS + scene_build_options(geometry_args, scene_args))
+        program = device.program(
+            kernels.source("integrators/photon_trace.cl"), BUILD_OPTIONS + scene_build_options(geometry_args, scene_args)
+        )
         self.kernel = cl.Kernel(program, "photon_trace")
         self.fixed_args = [*geometry_args, *scene_args, scene_sphere(bounds)]
         self._capacity = 0
@@ -125,7 +127,9 @@ class PhotonGatherer:
         self.device = device
         self.scene = scene
         self.integ = photon_settings(scene)
-        program = device.program(kernels.source("integrators/photon_gather.cl"), BUILD_OPTIONS + scene_build_options(geometry_args, scene_args))
+        program = device.program(
+            kernels.source("integrators/photon_gather.cl"), BUILD_OPTIONS + scene_build_options(geometry_args, scene_args)
+        )
         self.kernel = cl.Kernel(program, "photon_gather")
         film = scene.film
         self.fixed_args = [
