@@ -4,18 +4,22 @@
 // in kernels/layout/ (scene_records.py, materials.py, lights.py, lanes.py).
 //
 //   tri_verts   float4 x3 per triangle: world-space p0 p1 p2
-//   tri_normals float4 x3 per triangle: shading normals (w = 1) or none (w = 0)
+//   tri_normals float4 x3 per triangle: shading normals (w = 1) or none (w = 0); in scenes
+//               with surface maps, then the vertex tangents (xyz, w the bitangent's sign)
+//               of the triangles that need them (scene/surface_maps.cl)
 //   tri_info    int4 per triangle: (material, light or -1, emission or -1, flags)
 //   spheres     float4 per sphere: (center, radius)
 //   sphere_info int4 per sphere: (material, light or -1, emission or -1, flags)
-//   emissions   float4 per emitting shape: radiance rgb
+//   emissions   float4 per emitting shape: radiance rgb, its texture index + 1 (0: none;
+//               read only with -DSCENE_MAPS)
 //   lights      float4 x3 per light: (type, index, flags, pmf), (rgb, area), (position, 0)
 //   light_table float2 per light: the alias table of the selection pmf (Walker/Vose):
 //               (probability of keeping column i, alias index as int bits)
 //   tri_ng      float4 per triangle: unit geometric normal, w = 1 where shading normals exist
 //   tri_uvs     float x8 per triangle: texture coordinates (u, v) of p0 p1 p2, then the
-//               (u, v) units per world unit, sqrt(uv area / area), and 0 (read only on
-//               primitives flagged textured)
+//               (u, v) units per world unit, sqrt(uv area / area), and the tangents' first
+//               row in tri_normals (int bits, -1: none) (read only on primitives flagged textured)
+//   materials   the material records, then the maps records of the materials with maps
 //   texels, tex_info, tex_levels: the textures (textures/texture_lookup.cl)
 //   envmap      the environment image: header, radiance, sampling arrays (lights/envmap.cl)
 //   tables      lane tables (worker/scene_compile.py: lane_tables): the same light,
