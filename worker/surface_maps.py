@@ -41,8 +41,8 @@ def needs_tangents(m) -> bool:
 
 def maps_record(m, atlas: TextureAtlas, assets: AssetSource | None, max_texels: int, where: str) -> np.ndarray | None:
     """The (4, 4) float32 MATERIAL_MAPS record of material m, or None where it has no maps."""
-    m = surface_of(m)
-    where = f"{where}.bsdf" if where and m is not surface_of(m) else where
+    if isinstance(m, TwoSided):  # the wrapped bsdf's fields, named as such in errors
+        m, where = m.bsdf, f"{where}.bsdf"
     rec = np.zeros((), MAPS_DTYPE)
     any_map = False
 
