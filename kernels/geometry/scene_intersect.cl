@@ -78,14 +78,13 @@ inline bool scene_intersect(const SceneGeometry* g, const Ray* ray, Hit* hit) {
 }
 
 inline bool scene_occluded(const SceneGeometry* g, const Ray* ray) {
-    const bool any = bvh_occluded(g->nodes, g->prims, g->root, ray->o, ray->d, ray->tmax);
 #ifdef GEOM_ALPHA_MASKS
-    if (any) {  // something is in the way: is it all cut out?
-        Hit h;
-        return scene_closest_opaque(g, ray->o, ray->d, ray->tmax, &h);
-    }
+    if (!bvh_occluded(g->nodes, g->prims, g->root, ray->o, ray->d, ray->tmax)) return false;
+    Hit h;  // something is in the way: is it all cut out?
+    return scene_closest_opaque(g, ray->o, ray->d, ray->tmax, &h);
+#else
+    return bvh_occluded(g->nodes, g->prims, g->root, ray->o, ray->d, ray->tmax);
 #endif
-    return any;
 }
 
 #endif

@@ -254,8 +254,16 @@ inline __attribute__((always_inline)) int packet_traverse(__global const float* 
 
 // Closest hit of each active lane's ray o + t d, 0 < t < tmax; returns the lanes
 // hit and their (t, u, v, prim) as scene_intersect does. prim is 0 in lanes not hit.
-// (Cut-out surfaces included: packet_closest below skips them.)
-inline li packet_closest_all(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, li active,
+// (Cut-out surfaces included. With -DGEOM_ALPHA_MASKS this is packet_closest_all and
+// packet_closest, below, skips them; without, the program is the one it was before masks.)
+#ifdef GEOM_ALPHA_MASKS
+#define PT_CLOSEST packet_closest_all
+#define PT_OCCLUDED packet_occluded_all
+#else
+#define PT_CLOSEST packet_closest
+#define PT_OCCLUDED packet_occluded
+#endif
+inline li PT_CLOSEST(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, li active,
                          lf* t, lf* u, lf* v, li* prim) {
     *t = LF(RAY_TMAX_F);
     *u = *v = LF(0.0f);
@@ -297,8 +305,8 @@ inline li packet_closest_all(const SceneGeometry* g, int packet_mode, lv3 o, lv3
 }
 
 // Lanes whose ray o + t d hits anything with 0 < t < tmax (only active lanes).
-// (Cut-out surfaces included: packet_occluded below skips them.)
-inline li packet_occluded_all(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, li active) {
+// (Cut-out surfaces included: as packet_closest.)
+inline li PT_OCCLUDED(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, li active) {
     li occ = LI(0);
     if (g->root == BVH_EMPTY_REF || !lany(active)) return occ;
     if (packet_mode) {
@@ -335,15 +343,12 @@ inline li packet_cut(const SceneGeometry* g, lv3 o, lv3 d, lf t, lf u, lf v, li 
             C.a[l] = -1;
     return C.v;
 }
-#endif
 
 // packet_closest_all without the cut-out hits: a lane whose hit is cut out traces again
-// from just past it (geometry/alpha_mask.cl: at most ALPHA_MAX_LAYERS passes). Without
-// -DGEOM_ALPHA_MASKS it is packet_closest_all.
+// from just past it (geometry/alpha_mask.cl: at most ALPHA_MAX_LAYERS passes).
 inline li packet_closest(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, li active,
                          lf* t, lf* u, lf* v, li* prim) {
     li hit = packet_closest_all(g, packet_mode, o, d, tmax, active, t, u, v, prim);
-#ifdef GEOM_ALPHA_MASKS
     li redo = packet_cut(g, o, d, *t, *u, *v, *prim, hit);
     for (int layer = 1; layer < ALPHA_MAX_LAYERS && lany(redo); ++layer) {
         // the step past the hit: scene_data.cl's origin offset, over |d|
@@ -362,22 +367,20 @@ inline li packet_closest(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, 
     }
     hit &= !redo;  // more cut-out layers than ALPHA_MAX_LAYERS: taken to pass
     *prim = hit ? *prim : LI(0);
-#endif
     return hit;
 }
 
-// packet_occluded_all without the cut-out hits (a lane that is occluded asks again for
-// its closest opaque hit, where the scene has masks).
+// packet_occluded_all without the cut-out hits (an occluded lane asks again for its
+// closest opaque hit).
 inline li packet_occluded(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, li active) {
     li occ = packet_occluded_all(g, packet_mode, o, d, tmax, active);
-#ifdef GEOM_ALPHA_MASKS
     if (lany(occ)) {
         lf t, u, v;
         li prim;
         occ = packet_closest(g, packet_mode, o, d, tmax, occ, &t, &u, &v, &prim);
     }
-#endif
     return occ;
 }
+#endif
 
 #endif
