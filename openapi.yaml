@@ -3314,6 +3314,21 @@ components:
           description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
             makes the shape an area light
           title: Emission
+        emission_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'multiplies `emission` per point at the surface''s (u, v) (glTF''s emissiveTexture; a colour texture:
+            8-bit images are sRGB); the path tracer only'
+          title: Emission Texture
         emission_two_sided:
           default: false
           description: 'emit from both sides; false: from the front side only'
@@ -3489,6 +3504,21 @@ components:
           description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
             makes the shape an area light
           title: Emission
+        emission_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'multiplies `emission` per point at the surface''s (u, v) (glTF''s emissiveTexture; a colour texture:
+            8-bit images are sRGB); the path tracer only'
+          title: Emission Texture
         emission_two_sided:
           default: false
           description: 'emit from both sides; false: from the front side only'
@@ -3606,6 +3636,50 @@ components:
     BlinnPhong:
       additionalProperties: false
       properties:
+        normal_map:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'tangent-space normal map: RGB = (n + 1) / 2 with x along the surface''s +u tangent, y along +v, z
+            along the normal (OpenGL / glTF convention); linear data'
+          title: Normal Map
+        normal_scale:
+          default: 1.0
+          description: scales the normal map's x and y before normalising (glTF normalTexture.scale)
+          maximum: 100.0
+          minimum: 0.0
+          title: Normal Scale
+          type: number
+        opacity:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'alpha mask (cut-out, glTF alphaMode MASK): the image''s alpha channel, or its first channel if it
+            has none; the surface is absent where it is below `alpha_cutoff`, for every ray'
+          title: Opacity
+        alpha_cutoff:
+          default: 0.5
+          description: 'with `opacity`: cut out below this (glTF alphaCutoff)'
+          maximum: 1.0
+          minimum: 0.0
+          title: Alpha Cutoff
+          type: number
         type:
           const: blinn_phong
           default: blinn_phong
@@ -3807,6 +3881,21 @@ components:
           description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
             makes the shape an area light
           title: Emission
+        emission_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'multiplies `emission` per point at the surface''s (u, v) (glTF''s emissiveTexture; a colour texture:
+            8-bit images are sRGB); the path tracer only'
+          title: Emission Texture
         emission_two_sided:
           default: false
           description: 'emit from both sides; false: from the front side only'
@@ -4202,6 +4291,50 @@ components:
     Conductor:
       additionalProperties: false
       properties:
+        normal_map:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'tangent-space normal map: RGB = (n + 1) / 2 with x along the surface''s +u tangent, y along +v, z
+            along the normal (OpenGL / glTF convention); linear data'
+          title: Normal Map
+        normal_scale:
+          default: 1.0
+          description: scales the normal map's x and y before normalising (glTF normalTexture.scale)
+          maximum: 100.0
+          minimum: 0.0
+          title: Normal Scale
+          type: number
+        opacity:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'alpha mask (cut-out, glTF alphaMode MASK): the image''s alpha channel, or its first channel if it
+            has none; the surface is absent where it is below `alpha_cutoff`, for every ray'
+          title: Opacity
+        alpha_cutoff:
+          default: 0.5
+          description: 'with `opacity`: cut out below this (glTF alphaCutoff)'
+          maximum: 1.0
+          minimum: 0.0
+          title: Alpha Cutoff
+          type: number
         type:
           const: conductor
           default: conductor
@@ -4377,6 +4510,21 @@ components:
           description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
             makes the shape an area light
           title: Emission
+        emission_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'multiplies `emission` per point at the surface''s (u, v) (glTF''s emissiveTexture; a colour texture:
+            8-bit images are sRGB); the path tracer only'
+          title: Emission Texture
         emission_two_sided:
           default: false
           description: 'emit from both sides; false: from the front side only'
@@ -4519,6 +4667,50 @@ components:
     Dielectric:
       additionalProperties: false
       properties:
+        normal_map:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'tangent-space normal map: RGB = (n + 1) / 2 with x along the surface''s +u tangent, y along +v, z
+            along the normal (OpenGL / glTF convention); linear data'
+          title: Normal Map
+        normal_scale:
+          default: 1.0
+          description: scales the normal map's x and y before normalising (glTF normalTexture.scale)
+          maximum: 100.0
+          minimum: 0.0
+          title: Normal Scale
+          type: number
+        opacity:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'alpha mask (cut-out, glTF alphaMode MASK): the image''s alpha channel, or its first channel if it
+            has none; the surface is absent where it is below `alpha_cutoff`, for every ray'
+          title: Opacity
+        alpha_cutoff:
+          default: 0.5
+          description: 'with `opacity`: cut out below this (glTF alphaCutoff)'
+          maximum: 1.0
+          minimum: 0.0
+          title: Alpha Cutoff
+          type: number
         type:
           const: dielectric
           default: dielectric
@@ -4568,6 +4760,50 @@ components:
     Diffuse:
       additionalProperties: false
       properties:
+        normal_map:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'tangent-space normal map: RGB = (n + 1) / 2 with x along the surface''s +u tangent, y along +v, z
+            along the normal (OpenGL / glTF convention); linear data'
+          title: Normal Map
+        normal_scale:
+          default: 1.0
+          description: scales the normal map's x and y before normalising (glTF normalTexture.scale)
+          maximum: 100.0
+          minimum: 0.0
+          title: Normal Scale
+          type: number
+        opacity:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'alpha mask (cut-out, glTF alphaMode MASK): the image''s alpha channel, or its first channel if it
+            has none; the surface is absent where it is below `alpha_cutoff`, for every ray'
+          title: Opacity
+        alpha_cutoff:
+          default: 0.5
+          description: 'with `opacity`: cut out below this (glTF alphaCutoff)'
+          maximum: 1.0
+          minimum: 0.0
+          title: Alpha Cutoff
+          type: number
         type:
           const: diffuse
           default: diffuse
@@ -4881,6 +5117,50 @@ components:
     GltfPbr:
       additionalProperties: false
       properties:
+        normal_map:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'tangent-space normal map: RGB = (n + 1) / 2 with x along the surface''s +u tangent, y along +v, z
+            along the normal (OpenGL / glTF convention); linear data'
+          title: Normal Map
+        normal_scale:
+          default: 1.0
+          description: scales the normal map's x and y before normalising (glTF normalTexture.scale)
+          maximum: 100.0
+          minimum: 0.0
+          title: Normal Scale
+          type: number
+        opacity:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'alpha mask (cut-out, glTF alphaMode MASK): the image''s alpha channel, or its first channel if it
+            has none; the surface is absent where it is below `alpha_cutoff`, for every ray'
+          title: Opacity
+        alpha_cutoff:
+          default: 0.5
+          description: 'with `opacity`: cut out below this (glTF alphaCutoff)'
+          maximum: 1.0
+          minimum: 0.0
+          title: Alpha Cutoff
+          type: number
         type:
           const: gltf_pbr
           default: gltf_pbr
@@ -4933,6 +5213,34 @@ components:
           minimum: 0.01
           title: Roughness
           type: number
+        base_color_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'glTF baseColorTexture: multiplies `base_color` (a colour texture: sRGB for 8-bit images)'
+          title: Base Color Texture
+        metallic_roughness_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'glTF metallicRoughnessTexture (linear data): its G channel multiplies `roughness`, its B channel `metallic`'
+          title: Metallic Roughness Texture
       title: GltfPbr
       type: object
     ImageTexture:
@@ -5157,6 +5465,21 @@ components:
           description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
             makes the shape an area light
           title: Emission
+        emission_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'multiplies `emission` per point at the surface''s (u, v) (glTF''s emissiveTexture; a colour texture:
+            8-bit images are sRGB); the path tracer only'
+          title: Emission Texture
         emission_two_sided:
           default: false
           description: 'emit from both sides; false: from the front side only'
@@ -5255,6 +5578,23 @@ components:
           default: null
           description: per-vertex texture coordinates (u, v)
           title: Uvs
+        tangents:
+          anyOf:
+          - items:
+              maxItems: 4
+              minItems: 4
+              prefixItems:
+              - type: number
+              - type: number
+              - type: number
+              - type: number
+              type: array
+            type: array
+          - type: 'null'
+          default: null
+          description: 'per-vertex tangents (x, y, z, w) for normal maps, object space: xyz along +u, the bitangent w cross(normal,
+            tangent) along +v (glTF''s TANGENT); none: computed at load (MikkTSpace convention)'
+          title: Tangents
         file:
           anyOf:
           - maxLength: 4096
@@ -5324,6 +5664,50 @@ components:
     Mirror:
       additionalProperties: false
       properties:
+        normal_map:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'tangent-space normal map: RGB = (n + 1) / 2 with x along the surface''s +u tangent, y along +v, z
+            along the normal (OpenGL / glTF convention); linear data'
+          title: Normal Map
+        normal_scale:
+          default: 1.0
+          description: scales the normal map's x and y before normalising (glTF normalTexture.scale)
+          maximum: 100.0
+          minimum: 0.0
+          title: Normal Scale
+          type: number
+        opacity:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'alpha mask (cut-out, glTF alphaMode MASK): the image''s alpha channel, or its first channel if it
+            has none; the surface is absent where it is below `alpha_cutoff`, for every ray'
+          title: Opacity
+        alpha_cutoff:
+          default: 0.5
+          description: 'with `opacity`: cut out below this (glTF alphaCutoff)'
+          maximum: 1.0
+          minimum: 0.0
+          title: Alpha Cutoff
+          type: number
         type:
           const: mirror
           default: mirror
@@ -5719,6 +6103,21 @@ components:
           description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
             makes the shape an area light
           title: Emission
+        emission_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'multiplies `emission` per point at the surface''s (u, v) (glTF''s emissiveTexture; a colour texture:
+            8-bit images are sRGB); the path tracer only'
+          title: Emission Texture
         emission_two_sided:
           default: false
           description: 'emit from both sides; false: from the front side only'
@@ -5874,6 +6273,21 @@ components:
           description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
             makes the shape an area light
           title: Emission
+        emission_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'multiplies `emission` per point at the surface''s (u, v) (glTF''s emissiveTexture; a colour texture:
+            8-bit images are sRGB); the path tracer only'
+          title: Emission Texture
         emission_two_sided:
           default: false
           description: 'emit from both sides; false: from the front side only'
@@ -5951,6 +6365,50 @@ components:
     RoughConductor:
       additionalProperties: false
       properties:
+        normal_map:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'tangent-space normal map: RGB = (n + 1) / 2 with x along the surface''s +u tangent, y along +v, z
+            along the normal (OpenGL / glTF convention); linear data'
+          title: Normal Map
+        normal_scale:
+          default: 1.0
+          description: scales the normal map's x and y before normalising (glTF normalTexture.scale)
+          maximum: 100.0
+          minimum: 0.0
+          title: Normal Scale
+          type: number
+        opacity:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'alpha mask (cut-out, glTF alphaMode MASK): the image''s alpha channel, or its first channel if it
+            has none; the surface is absent where it is below `alpha_cutoff`, for every ray'
+          title: Opacity
+        alpha_cutoff:
+          default: 0.5
+          description: 'with `opacity`: cut out below this (glTF alphaCutoff)'
+          maximum: 1.0
+          minimum: 0.0
+          title: Alpha Cutoff
+          type: number
         roughness:
           anyOf:
           - type: number
@@ -5962,9 +6420,9 @@ components:
             type: array
           - type: 'null'
           default: null
-          description: 'perceptual roughness r in [0.01, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the shading frame''s
-            first tangent, which follows the normal, not yet the surface''s uv). Give this, `alpha` or `alpha_u`/`alpha_v`;
-            none: alpha = 0.1 (Mitsuba''s default)'
+          description: 'perceptual roughness r in [0.01, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the surface''s
+            uv tangent where it has one: meshes, rectangles, spheres). Give this, `alpha` or `alpha_u`/`alpha_v`; none: alpha
+            = 0.1 (Mitsuba''s default)'
           title: Roughness
         alpha:
           anyOf:
@@ -5993,6 +6451,21 @@ components:
           default: null
           description: GGX alpha along the bitangent (with `alpha_u`)
           title: Alpha V
+        roughness_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: perceptual roughness r per point, in the texture's first channel (linear data), GGX alpha = r^2 (isotropic,
+            clamped to [0.01, 1]); instead of roughness, alpha and alpha_u/alpha_v
+          title: Roughness Texture
         type:
           const: rough_conductor
           default: rough_conductor
@@ -6130,6 +6603,50 @@ components:
     RoughDielectric:
       additionalProperties: false
       properties:
+        normal_map:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'tangent-space normal map: RGB = (n + 1) / 2 with x along the surface''s +u tangent, y along +v, z
+            along the normal (OpenGL / glTF convention); linear data'
+          title: Normal Map
+        normal_scale:
+          default: 1.0
+          description: scales the normal map's x and y before normalising (glTF normalTexture.scale)
+          maximum: 100.0
+          minimum: 0.0
+          title: Normal Scale
+          type: number
+        opacity:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'alpha mask (cut-out, glTF alphaMode MASK): the image''s alpha channel, or its first channel if it
+            has none; the surface is absent where it is below `alpha_cutoff`, for every ray'
+          title: Opacity
+        alpha_cutoff:
+          default: 0.5
+          description: 'with `opacity`: cut out below this (glTF alphaCutoff)'
+          maximum: 1.0
+          minimum: 0.0
+          title: Alpha Cutoff
+          type: number
         roughness:
           anyOf:
           - type: number
@@ -6141,9 +6658,9 @@ components:
             type: array
           - type: 'null'
           default: null
-          description: 'perceptual roughness r in [0.01, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the shading frame''s
-            first tangent, which follows the normal, not yet the surface''s uv). Give this, `alpha` or `alpha_u`/`alpha_v`;
-            none: alpha = 0.1 (Mitsuba''s default)'
+          description: 'perceptual roughness r in [0.01, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the surface''s
+            uv tangent where it has one: meshes, rectangles, spheres). Give this, `alpha` or `alpha_u`/`alpha_v`; none: alpha
+            = 0.1 (Mitsuba''s default)'
           title: Roughness
         alpha:
           anyOf:
@@ -6172,6 +6689,21 @@ components:
           default: null
           description: GGX alpha along the bitangent (with `alpha_u`)
           title: Alpha V
+        roughness_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: perceptual roughness r per point, in the texture's first channel (linear data), GGX alpha = r^2 (isotropic,
+            clamped to [0.01, 1]); instead of roughness, alpha and alpha_u/alpha_v
+          title: Roughness Texture
         type:
           const: rough_dielectric
           default: rough_dielectric
@@ -6272,6 +6804,50 @@ components:
     RoughPlastic:
       additionalProperties: false
       properties:
+        normal_map:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'tangent-space normal map: RGB = (n + 1) / 2 with x along the surface''s +u tangent, y along +v, z
+            along the normal (OpenGL / glTF convention); linear data'
+          title: Normal Map
+        normal_scale:
+          default: 1.0
+          description: scales the normal map's x and y before normalising (glTF normalTexture.scale)
+          maximum: 100.0
+          minimum: 0.0
+          title: Normal Scale
+          type: number
+        opacity:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'alpha mask (cut-out, glTF alphaMode MASK): the image''s alpha channel, or its first channel if it
+            has none; the surface is absent where it is below `alpha_cutoff`, for every ray'
+          title: Opacity
+        alpha_cutoff:
+          default: 0.5
+          description: 'with `opacity`: cut out below this (glTF alphaCutoff)'
+          maximum: 1.0
+          minimum: 0.0
+          title: Alpha Cutoff
+          type: number
         roughness:
           anyOf:
           - type: number
@@ -6283,9 +6859,9 @@ components:
             type: array
           - type: 'null'
           default: null
-          description: 'perceptual roughness r in [0.01, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the shading frame''s
-            first tangent, which follows the normal, not yet the surface''s uv). Give this, `alpha` or `alpha_u`/`alpha_v`;
-            none: alpha = 0.1 (Mitsuba''s default)'
+          description: 'perceptual roughness r in [0.01, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the surface''s
+            uv tangent where it has one: meshes, rectangles, spheres). Give this, `alpha` or `alpha_u`/`alpha_v`; none: alpha
+            = 0.1 (Mitsuba''s default)'
           title: Roughness
         alpha:
           anyOf:
@@ -6314,6 +6890,21 @@ components:
           default: null
           description: GGX alpha along the bitangent (with `alpha_u`)
           title: Alpha V
+        roughness_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: perceptual roughness r per point, in the texture's first channel (linear data), GGX alpha = r^2 (isotropic,
+            clamped to [0.01, 1]); instead of roughness, alpha and alpha_u/alpha_v
+          title: Roughness Texture
         type:
           const: rough_plastic
           default: rough_plastic
@@ -6539,6 +7130,21 @@ components:
           description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
             makes the shape an area light
           title: Emission
+        emission_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'multiplies `emission` per point at the surface''s (u, v) (glTF''s emissiveTexture; a colour texture:
+            8-bit images are sRGB); the path tracer only'
+          title: Emission Texture
         emission_two_sided:
           default: false
           description: 'emit from both sides; false: from the front side only'
@@ -6801,6 +7407,21 @@ components:
           description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
             makes the shape an area light
           title: Emission
+        emission_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'multiplies `emission` per point at the surface''s (u, v) (glTF''s emissiveTexture; a colour texture:
+            8-bit images are sRGB); the path tracer only'
+          title: Emission Texture
         emission_two_sided:
           default: false
           description: 'emit from both sides; false: from the front side only'
@@ -6860,6 +7481,50 @@ components:
     ThinDielectric:
       additionalProperties: false
       properties:
+        normal_map:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'tangent-space normal map: RGB = (n + 1) / 2 with x along the surface''s +u tangent, y along +v, z
+            along the normal (OpenGL / glTF convention); linear data'
+          title: Normal Map
+        normal_scale:
+          default: 1.0
+          description: scales the normal map's x and y before normalising (glTF normalTexture.scale)
+          maximum: 100.0
+          minimum: 0.0
+          title: Normal Scale
+          type: number
+        opacity:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'alpha mask (cut-out, glTF alphaMode MASK): the image''s alpha channel, or its first channel if it
+            has none; the surface is absent where it is below `alpha_cutoff`, for every ray'
+          title: Opacity
+        alpha_cutoff:
+          default: 0.5
+          description: 'with `opacity`: cut out below this (glTF alphaCutoff)'
+          maximum: 1.0
+          minimum: 0.0
+          title: Alpha Cutoff
+          type: number
         type:
           const: thin_dielectric
           default: thin_dielectric

@@ -91,6 +91,10 @@ class SceneRenderer:
         step("bvh", 1, len(PREPARE_STEPS))
         # The BVH builds (in C, without the GIL, on its own threads) while this thread
         # uploads the scene buffers, which need only the compiled scene.
+        # The resident geometry carries the alpha masks too (they follow the materials): a frame with
+        # masks makes its own.
+        if cs.alpha_masks.size:
+            geometry_cache = None
         key = geometry_key(cs.triangles, cs.spheres, cs.parallelograms) if geometry_cache is not None else ""
         cached = geometry_cache.lookup(key) if geometry_cache is not None else None
         self.bvh_built = cached is None
@@ -103,7 +107,7 @@ class SceneRenderer:
                 build = pool.submit(build_or_fetch, cs.triangles, cs.spheres, cs.parallelograms, bvh_share, bvh_stats)
                 self.scene_buffers = SceneBuffers(self.device, cs)
                 self.geometry = build.result()
-            self.device_geometry = self.geometry.upload(self.device)
+            self.device_geometry = self.geometry.upload(self.device, cs.alpha_masks)
             self.geometry.drop_host_buffers()  # the device (host memory, on PoCL) has them now
             if geometry_cache is not None:
                 geometry_cache.put(key, (self.geometry, self.device_geometry))

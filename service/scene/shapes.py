@@ -45,6 +45,7 @@ from pydantic import Discriminator, Field, Tag, ValidationInfo, model_validator
 from . import tessellation_bounds as tb
 from .limits import limits_of
 from .materials import Material
+from .textures import Texture
 from .transforms import Transform, compose, transform_points
 from .types import ContractModel, Emission, Sha256, Vec3, external_format
 
@@ -59,6 +60,11 @@ class ShapeBase(ContractModel):
         description="emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side; "
         "makes the shape an area light",
     )
+    emission_texture: Texture | None = Field(
+        default=None,
+        description="multiplies `emission` per point at the surface's (u, v) (glTF's emissiveTexture; a colour texture: "
+        "8-bit images are sRGB); the path tracer only",
+    )
     emission_two_sided: bool = Field(default=False, description="emit from both sides; false: from the front side only")
     flip_normals: bool = Field(default=False, description="turn the front side (the normal, and the side that emits) around")
     transform: Transform | None = Field(default=None, description="object-to-world steps, applied in the order written")
@@ -70,6 +76,12 @@ class ShapeBase(ContractModel):
     def is_emitter(self) -> bool:
         return self.emission is not None and max(self.emission) > 0.0
 
+    @model_validator(mode="after")
+    def _emission_texture(self):
+        if self.emission_texture is not None and self.emission is None:
+            raise ValueError("emission_texture: multiplies emission, which is not given")
+        return self
+
 
 class Mesh(ShapeBase):
     type: Literal["mesh"] = Field(default="mesh", description="`mesh`: triangles, inline or from an OBJ or PLY file")
@@ -79,6 +91,11 @@ class Mesh(ShapeBase):
     )
     normals: list[Vec3] | None = Field(default=None, description="per-vertex normals (smooth shading)")
     uvs: list[tuple[float, float]] | None = Field(default=None, description="per-vertex texture coordinates (u, v)")
+    tangents: list[tuple[float, float, float, float]] | None = Field(
+        default=None,
+        description="per-vertex tangents (x, y, z, w) for normal maps, object space: xyz along +u, the bitangent "
+        "w cross(normal, tangent) along +v (glTF's TANGENT); none: computed at load (MikkTSpace convention)",
+    )
     file: str | None = Field(default=None, max_length=4096, description="OBJ or PLY path, relative to the scene file")
     asset: Sha256 | None = Field(default=None, description="sha256 of an uploaded OBJ or PLY asset")
     format: Literal["obj", "ply"] | None = Field(default=None, description="file format of `file` or `asset`")
@@ -131,8 +148,16 @@ class Mesh(ShapeBase):
                     raise ValueError("uvs: must have one entry per vertex")
                 if not np.all(np.isfinite(np.asarray(self.uvs, np.float64))):
                     raise ValueError("uvs: must be finite numbers")
-        elif self.indices is not None or self.normals is not None or self.uvs is not None:
-            raise ValueError("indices, normals and uvs go with inline vertices only")
+            if self.tangents is not None:
+                tangents = np.asarray(self.tangents, np.float64)
+                if len(tangents) != len(self.vertices):
+                    raise ValueError("tangents: must have one entry per vertex")
+                if not np.all(np.isfinite(tangents)):
+                    raise ValueError("tangents: must be finite numbers")
+                if self.subdivide:
+                    raise ValueError("tangents: not with subdivide (the subdivided surface's tangents are computed)")
+        elif self.indices is not None or self.normals is not None or self.uvs is not None or self.tangents is not None:
+            raise ValueError("indices, normals, uvs and tangents go with inline vertices only")
         return self
 
     def _check_subdivision(self, max_triangles: int) -> None:
