@@ -33,6 +33,25 @@ def write_image(path: str | os.PathLike, spec, pixels: np.ndarray) -> None:
             raise OSError(f"cannot write {path}: {oiio.geterror()}")
 
 
+def write_images(path: str | os.PathLike, parts: list[tuple[object, np.ndarray]]) -> None:
+    """Write several subimages (OpenImageIO spec, pixels) into one file (a multi-part EXR), atomically."""
+    import OpenImageIO as oiio
+
+    path = Path(path)
+    with atomic_path(path, suffix=path.suffix) as tmp:
+        out = oiio.ImageOutput.create(str(tmp))
+        if out is None or not out.open(str(tmp), [spec for spec, _ in parts]):
+            raise OSError(f"cannot write {path}: {oiio.geterror()}")
+        ok = True
+        for k, (spec, pixels) in enumerate(parts):
+            if k > 0:
+                ok = ok and out.open(str(tmp), spec, "AppendSubimage")
+            ok = ok and out.write_image(pixels)
+        out.close()
+        if not ok:
+            raise OSError(f"cannot write {path}: {oiio.geterror()}")
+
+
 def image_bytes(write: Callable[[str], None], suffix: str) -> bytes:
     """The bytes `write(path)` puts in a file (suffix chooses the format)."""
     fd, tmp = tempfile.mkstemp(suffix=suffix)

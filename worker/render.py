@@ -45,6 +45,7 @@ if TYPE_CHECKING:
 from .film import SampleBuffers, TileFilm
 from .geometry import GeometryBuffers
 from .integrators import make_integrator
+from .integrators.bdpt import BidirectionalTracer
 from .scene_compile import compile_scene
 from .scene_device import SceneBuffers
 
@@ -190,6 +191,9 @@ class SceneRenderer:
         total = spp * passes
         region = splat_region(tile, self.scene.film)
         self.film.begin(tile, region)
+        bdpt = self.integrator if isinstance(self.integrator, BidirectionalTracer) else None
+        if bdpt is not None:
+            bdpt.begin_tile()
         done = 0
         for p in range(passes):
             if self.photon_tracer is not None:
@@ -203,11 +207,16 @@ class SceneRenderer:
                 self.integrator.launch(tile, pass_done, n, self.samples)
                 self.film.splat(tile, region, self.samples, n)
                 self.device.queue.finish()
+                if bdpt is not None:
+                    bdpt.collect()
                 pass_done += n
                 done += n
                 if on_pass is not None:
                     on_pass(done, total)
-        return self.film.result(tile, region, samples=tile.pixels * total, seconds=time.perf_counter() - t0)
+        result = self.film.result(tile, region, samples=tile.pixels * total, seconds=time.perf_counter() - t0)
+        if bdpt is not None:  # light tracing's splats, anywhere on the film (service.imaging.light_image)
+            result.light = bdpt.light_image(total)
+        return result
 
 
 def render_frame(

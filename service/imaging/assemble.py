@@ -44,6 +44,7 @@ class FilmAccumulator:
         self.aov_sum = np.zeros((self.h, self.w, 7), np.float64)
         self.aov_count = np.zeros((self.h, self.w), np.float64)
         self.tiles_added: set[int] = set()
+        self.light_sum: np.ndarray | None = None  # bdpt light images (service.imaging.light_image), summed
 
     def add(self, r: TileResult) -> None:
         if r.tile.index in self.tiles_added:
@@ -51,16 +52,25 @@ class FilmAccumulator:
         ry, rx = r.region.y0 - self.y0, r.region.x0 - self.x0
         if rx < 0 or ry < 0 or rx + r.region.width > self.w or ry + r.region.height > self.h:
             raise ValueError(f"tile {r.tile.index}: region lies outside the film window")
+        if r.light is not None:
+            r.light.check((self.x0, self.y0, self.x0 + self.w, self.y0 + self.h))
         self.sum_wl[ry : ry + r.region.height, rx : rx + r.region.width] += r.sum_wl
         self.sum_w[ry : ry + r.region.height, rx : rx + r.region.width] += r.sum_w
         ty, tx = r.tile.y0 - self.y0, r.tile.x0 - self.x0
         self.aov_sum[ty : ty + r.tile.height, tx : tx + r.tile.width] += r.aov_sum
         self.aov_count[ty : ty + r.tile.height, tx : tx + r.tile.width] += r.aov_count
+        if r.light is not None and r.light.width > 0:
+            if self.light_sum is None:
+                self.light_sum = np.zeros((self.h, self.w, 3), np.float64)
+            ly, lx = r.light.y0 - self.y0, r.light.x0 - self.x0
+            self.light_sum[ly : ly + r.light.height, lx : lx + r.light.width] += r.light.rgb
         self.tiles_added.add(r.tile.index)
 
     def image(self) -> Image:
         ok = self.sum_w > 0.0
         rgba = np.divide(self.sum_wl, self.sum_w[..., None], out=np.zeros_like(self.sum_wl), where=ok[..., None])
+        if self.light_sum is not None:
+            rgba[..., :3] += self.light_sum
         rgba = rgba.astype(np.float32)
         n = self.aov_count > 0
         aov = np.divide(self.aov_sum, self.aov_count[..., None], out=np.zeros_like(self.aov_sum), where=n[..., None])

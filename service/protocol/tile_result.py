@@ -27,7 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from ..imagefiles import image_bytes, write_image
+from ..imagefiles import image_bytes, write_image, write_images
+from ..imaging.light_image import LightImage, light_pixels, light_spec, read_light_subimage
 from ..scene.file_bytes import bytes_to_file
 from ..scene.tiles import Tile
 
@@ -47,6 +48,7 @@ class TileResult:
     samples: int = 0  # samples taken (tile pixels × spp)
     seconds: float = 0.0  # render time on the worker
     attributes: dict = field(default_factory=dict)
+    light: LightImage | None = None  # bdpt: the task's light-tracing splats (service.imaging.light_image)
 
     def __post_init__(self) -> None:
         rh, rw = self.region.height, self.region.width
@@ -88,7 +90,10 @@ class TileResult:
             **self.attributes,
         }.items():
             spec.attribute(k, v)
-        write_image(path, spec, px)
+        if self.light is None:
+            write_image(path, spec, px)
+        else:  # a second subimage: the light image, over its own window
+            write_images(path, [(spec, px), (light_spec(self.light, full_width, full_height), light_pixels(self.light))])
 
     def to_exr_bytes(self, full_width: int, full_height: int) -> bytes:
         return image_bytes(lambda path: self.write_exr(path, full_width, full_height), ".exr")
@@ -137,6 +142,7 @@ class TileResult:
                 aov_count=np.ascontiguousarray(inner[..., ch["count"]]),
                 samples=_attribute(spec, "clfarm:samples", int),
                 seconds=_attribute(spec, "clfarm:seconds", float),
+                light=read_light_subimage(inp),
             )
             result.check()
             return result

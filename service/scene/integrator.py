@@ -96,9 +96,38 @@ class PhotonIntegrator(IntegratorBase):
         return self
 
 
+class BdptIntegrator(IntegratorBase):
+    """Bidirectional path tracing (kernels/integrators/bdpt.cl; docs/bdpt.md).
+
+    Every camera sample traces a camera subpath and a light subpath and joins them
+    by every (s, t) strategy of at most ``max_depth`` segments, weighted by multiple
+    importance sampling (power heuristic). Light tracing (t = 1) lands anywhere on
+    the film: each tile carries a light image that the assembly adds once.
+    Supported: diffuse, blinn_phong, mirror, conductor and dielectric materials;
+    area, point and spot lights; the perspective camera (others are refused).
+    """
+
+    type: Literal["bdpt"] = Field(default="bdpt", description="`bdpt`: bidirectional path tracing")
+    max_depth: int = Field(default=8, ge=1, le=16, description="path segments, camera ray included (at most 16: fixed-size subpaths)")
+    strategy: tuple[int, int] | None = Field(
+        default=None,
+        description="debug: render the one strategy [s, t] (s light vertices, t camera vertices) without MIS weights",
+    )
+
+    @model_validator(mode="after")
+    def _strategy_range(self) -> BdptIntegrator:
+        if self.strategy is not None:
+            s, t = self.strategy
+            if s < 0 or t < 1 or (s, t) == (1, 1) or s + t < 2 or s + t - 1 > self.max_depth:
+                raise ValueError(
+                    f"strategy: [{s}, {t}] is not a strategy: s >= 0, t >= 1, not [1, 1], 1 <= s + t - 1 <= max_depth ({self.max_depth})"
+                )
+        return self
+
+
 class VolumeIntegrator(IntegratorBase):
     type: Literal["volume"] = Field(default="volume", description="`volume`: composites the scene's `volume` front to back")
     jitter: bool = Field(default=True, description="jitter film positions and the first step; false: centres, midpoints")
 
 
-Integrator = Annotated[PathIntegrator | PhotonIntegrator | VolumeIntegrator, Field(discriminator="type")]
+Integrator = Annotated[PathIntegrator | PhotonIntegrator | BdptIntegrator | VolumeIntegrator, Field(discriminator="type")]

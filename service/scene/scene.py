@@ -16,6 +16,7 @@ from typing import Any
 from pydantic import Field, ValidationError, ValidationInfo, model_validator
 
 from .animation import Animation
+from .bdpt_support import bdpt_problems
 from .camera import Camera
 from .errors import SceneError, format_validation_error
 from .film import Film
@@ -95,6 +96,7 @@ class Scene(ContractModel):
         if self.volume is not None and self.integrator.type != "volume":
             errors.append((("volume",), f"the {self.integrator.type} integrator does not draw volumes; set integrator.type to volume"))
         errors += unsupported_lights(self)
+        errors += bdpt_problems(self)
         errors += self._unsupported_materials()
         if not self.shapes and not self.lights and self.volume is None:
             errors.append(((), "the scene has no shapes and no lights"))

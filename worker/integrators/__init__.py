@@ -33,6 +33,10 @@ def make_integrator(device, scene, compiled, geometry_args: GeometryArgs, scene_
         from .photon import PhotonGatherer
 
         return PhotonGatherer(device, scene, geometry_args, scene_args, compiled.camera, bounds)
+    if kind == "bdpt":
+        from .bdpt import BidirectionalTracer
+
+        return BidirectionalTracer(device, scene, geometry_args, scene_args, compiled.camera)
     if kind == "volume":
         from .volume import VolumeCompositor
 

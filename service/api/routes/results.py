@@ -116,6 +116,13 @@ def _store_tile(farm: Farm, job_id: str, tile: int, fence: str, worker: str, dat
         raise ApiError(422, f"body: not a tile result EXR: {e}") from None
     if result.tile != expected or result.region != splat_region(expected, scene.film):
         raise ApiError(422, f"body: the EXR holds tile {result.tile}, not tile {tile} ({expected})")
+    if result.light is not None:
+        if scene.integrator.type != "bdpt":
+            raise ApiError(422, f"body: a light image, but the job's integrator is {scene.integrator.type}, not bdpt")
+        try:
+            result.light.check(scene.film.window())
+        except ValueError as e:
+            raise ApiError(422, f"body: {e}") from None
     # Written before the fence is re-checked atomically: a stale writer can only
     # replace the file with identical bytes (the RNG is keyed by pixel and sample).
     farm.storage.put_tile(job_id, tile, data)
