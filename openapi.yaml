@@ -2230,6 +2230,63 @@ components:
       - control_points
       title: BSplineSurface
       type: object
+    BdptIntegrator:
+      additionalProperties: false
+      description: 'Bidirectional path tracing (kernels/integrators/bdpt.cl; docs/bdpt.md).
+
+
+        Every camera sample traces a camera subpath and a light subpath and joins them
+
+        by every (s, t) strategy of at most ``max_depth`` segments, weighted by multiple
+
+        importance sampling (power heuristic). Light tracing (t = 1) lands anywhere on
+
+        the film: each tile carries a light image that the assembly adds once.
+
+        Supported: diffuse, blinn_phong, mirror, conductor and dielectric materials;
+
+        area, point and spot lights; the perspective camera (others are refused).'
+      properties:
+        spp:
+          default: 16
+          description: 'samples per pixel (photon mapping: per pass)'
+          minimum: 1
+          title: Spp
+          type: integer
+        seed:
+          default: 0
+          description: 'keys the random numbers of the job: another seed, another (independent) noise pattern'
+          maximum: 4294967295
+          minimum: 0
+          title: Seed
+          type: integer
+        type:
+          const: bdpt
+          default: bdpt
+          description: '`bdpt`: bidirectional path tracing'
+          title: Type
+          type: string
+        max_depth:
+          default: 8
+          description: 'path segments, camera ray included (at most 16: fixed-size subpaths)'
+          maximum: 16
+          minimum: 1
+          title: Max Depth
+          type: integer
+        strategy:
+          anyOf:
+          - maxItems: 2
+            minItems: 2
+            prefixItems:
+            - type: integer
+            - type: integer
+            type: array
+          - type: 'null'
+          default: null
+          description: 'debug: render the one strategy [s, t] (s light vertices, t camera vertices) without MIS weights'
+          title: Strategy
+      title: BdptIntegrator
+      type: object
     BezierPatches:
       additionalProperties: false
       properties:
@@ -6133,6 +6190,7 @@ components:
             grid)'
           discriminator:
             mapping:
+              bdpt: '#/components/schemas/BdptIntegrator'
               path: '#/components/schemas/PathIntegrator'
               photon: '#/components/schemas/PhotonIntegrator'
               volume: '#/components/schemas/VolumeIntegrator'
@@ -6140,6 +6198,7 @@ components:
           oneOf:
           - $ref: '#/components/schemas/PathIntegrator'
           - $ref: '#/components/schemas/PhotonIntegrator'
+          - $ref: '#/components/schemas/BdptIntegrator'
           - $ref: '#/components/schemas/VolumeIntegrator'
           title: Integrator
         materials:

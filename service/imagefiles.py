@@ -12,6 +12,7 @@ import os
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -33,7 +34,7 @@ def write_image(path: str | os.PathLike, spec, pixels: np.ndarray) -> None:
             raise OSError(f"cannot write {path}: {oiio.geterror()}")
 
 
-def write_images(path: str | os.PathLike, parts: list[tuple[object, np.ndarray]]) -> None:
+def write_images(path: str | os.PathLike, parts: list[tuple[Any, np.ndarray]]) -> None:
     """Write several subimages (OpenImageIO spec, pixels) into one file (a multi-part EXR), atomically."""
     import OpenImageIO as oiio
 

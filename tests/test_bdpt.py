@@ -75,7 +75,7 @@ def path_by_depth() -> dict[int, np.ndarray]:
 
 @pytest.mark.parametrize("length", [2, 3])
 def test_each_strategy_alone_is_unbiased(path_by_depth, length):
-    exact = path_by_depth[length] - path_by_depth[length - 1]   # light of exactly `length` segments
+    exact = path_by_depth[length] - path_by_depth[length - 1]  # light of exactly `length` segments
     want = exact.mean(axis=(0, 1))
     for s in range(length + 1):
         t = length + 1 - s
@@ -113,9 +113,8 @@ def test_glass_mirror_and_glossy_agree_with_the_path_tracer():
     d = json.loads((Path(__file__).resolve().parents[1] / "examples" / "bdpt-caustic.json").read_text())
     d["film"].update(width=32, height=24, filter={"type": "box"})
     d["shapes"].append({"type": "sphere", "center": [-1.0, 0.4, -0.5], "radius": 0.4, "material": {"type": "mirror"}})
-    d["shapes"].append(
-        {"type": "sphere", "center": [1.0, 0.3, 0.8], "radius": 0.3, "material": {"type": "blinn_phong", "kd": [0.3, 0.2, 0.2], "ks": [0.5, 0.5, 0.5], "exponent": 40}}
-    )
+    glossy = {"type": "blinn_phong", "kd": [0.3, 0.2, 0.2], "ks": [0.5, 0.5, 0.5], "exponent": 40}
+    d["shapes"].append({"type": "sphere", "center": [1.0, 0.3, 0.8], "radius": 0.3, "material": glossy})
     d["integrator"] = path(1024)
     ref = rgb(d).mean(axis=(0, 1))
     d["integrator"] = bdpt(64)
@@ -135,7 +134,7 @@ def test_tiled_equals_untiled_and_the_light_image_belongs_to_its_tile():
     tiles = tile_grid(sc.film)
     first = SceneRenderer(sc).render_tile(tiles[5])
     other = SceneRenderer(sc)
-    other.render_tile(tiles[2])   # another tile first: nothing carries over
+    other.render_tile(tiles[2])  # another tile first: nothing carries over
     again = other.render_tile(tiles[5])
     assert first.light is not None and again.light is not None
     assert first.light.width > 8, "light tracing splats beyond its tile"
@@ -153,10 +152,10 @@ def test_tiled_equals_untiled_and_the_light_image_belongs_to_its_tile():
 @pytest.mark.parametrize(
     "change, message",
     [
-        (lambda d: d["camera"].update(type="thin_lens", aperture_radius=0.05, focus_distance=3.0), r"camera.type: integrator.type bdpt: thin_lens cameras"),
-        (lambda d: d["lights"].append({"type": "directional", "direction": [0, -1, 0], "irradiance": 1.0}), r"lights\[0\]: integrator.type bdpt: directional"),
+        (lambda d: d["camera"].update(type="thin_lens", aperture_radius=0.05, focus_distance=3.0), r"camera.type: .*thin_lens cameras"),
+        (lambda d: d["lights"].append({"type": "directional", "direction": [0, -1, 0], "irradiance": 1}), r"lights\[0\]: .*directional"),
         (lambda d: d["lights"].append({"type": "environment", "radiance": 0.1}), r"lights\[0\]: integrator.type bdpt: environment"),
-        (lambda d: d["materials"].update(white={"type": "rough_conductor"}), r"materials.white: integrator.type bdpt: rough_conductor is not supported"),
+        (lambda d: d["materials"].update(white={"type": "rough_conductor"}), r"materials.white: .*bdpt: rough_conductor is not supported"),
         (lambda d: d["integrator"].update(strategy=[1, 1]), r"integrator.strategy: \[1, 1\] is not a strategy"),
         (lambda d: d["integrator"].update(strategy=[3, 3]), r"integrator.strategy: \[3, 3\] is not a strategy"),
         (lambda d: d["integrator"].update(max_depth=17), r"integrator.max_depth"),

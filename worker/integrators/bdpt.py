@@ -93,7 +93,7 @@ class BidirectionalTracer:
 
         n = self._pending * self.max_depth
         self._pending = 0
-        if n == 0:
+        if n == 0 or self._splat is None or self._splat_film is None:
             return
         rgbw = np.empty((n, 4), np.float32)
         xy = np.empty((n, 2), np.float32)
