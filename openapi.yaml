@@ -2243,9 +2243,9 @@ components:
 
         the film: each tile carries a light image that the assembly adds once.
 
-        Supported: diffuse, blinn_phong, mirror, conductor and dielectric materials;
+        Supported: every material but rough_dielectric; area, point and spot lights;
 
-        area, point and spot lights; the perspective camera (others are refused).'
+        the perspective camera (the others are refused, by field).'
       properties:
         spp:
           default: 16

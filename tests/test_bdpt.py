@@ -123,6 +123,27 @@ def test_glass_mirror_and_glossy_agree_with_the_path_tracer():
     np.testing.assert_allclose(got, ref, rtol=0.015)
 
 
+def test_microfacet_and_thin_materials_agree_with_the_path_tracer():
+    d = cornell(path(1024), big_light=True)
+    d["materials"].update(
+        rc={"type": "rough_conductor", "alpha": 0.2},
+        rp={"type": "rough_plastic", "alpha": 0.3},
+        pbr={"type": "gltf_pbr", "metallic": 0.3, "roughness": 0.4},
+    )
+    wrapped = {"type": "two_sided", "bsdf": {"type": "rough_conductor", "alpha": 0.1}}
+    d["shapes"] += [
+        {"type": "sphere", "center": [-0.5, -0.7, 0.2], "radius": 0.3, "material": "rc"},
+        {"type": "sphere", "center": [0.45, -0.7, -0.2], "radius": 0.3, "material": "rp"},
+        {"type": "sphere", "center": [0.0, -0.3, 0.5], "radius": 0.2, "material": "pbr"},
+        {"type": "sphere", "center": [0.2, 0.3, 0.0], "radius": 0.2, "material": {"type": "thin_dielectric"}},
+        {"type": "rectangle", "material": wrapped, "transform": [{"scale": 0.25}, {"rotate_y": 40}, {"translate": [-0.5, 0.2, -0.5]}]},
+    ]
+    ref = rgb(d).mean(axis=(0, 1))
+    d["integrator"] = bdpt(64)
+    # Measured: within 0.3 %.
+    np.testing.assert_allclose(rgb(d).mean(axis=(0, 1)), ref, rtol=0.015)
+
+
 def test_tiled_equals_untiled_and_the_light_image_belongs_to_its_tile():
     whole = cornell(bdpt(8), tile=W)
     tiled = cornell(bdpt(8), tile=8)
@@ -155,7 +176,7 @@ def test_tiled_equals_untiled_and_the_light_image_belongs_to_its_tile():
         (lambda d: d["camera"].update(type="thin_lens", aperture_radius=0.05, focus_distance=3.0), r"camera.type: .*thin_lens cameras"),
         (lambda d: d["lights"].append({"type": "directional", "direction": [0, -1, 0], "irradiance": 1}), r"lights\[0\]: .*directional"),
         (lambda d: d["lights"].append({"type": "environment", "radiance": 0.1}), r"lights\[0\]: integrator.type bdpt: environment"),
-        (lambda d: d["materials"].update(white={"type": "rough_conductor"}), r"materials.white: .*bdpt: rough_conductor is not supported"),
+        (lambda d: d["materials"].update(white={"type": "rough_dielectric"}), r"materials.white: .*rough_dielectric is not supported"),
         (lambda d: d["integrator"].update(strategy=[1, 1]), r"integrator.strategy: \[1, 1\] is not a strategy"),
         (lambda d: d["integrator"].update(strategy=[3, 3]), r"integrator.strategy: \[3, 3\] is not a strategy"),
         (lambda d: d["integrator"].update(max_depth=17), r"integrator.max_depth"),

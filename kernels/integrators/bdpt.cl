@@ -26,8 +26,9 @@
 // unweighted: each such image alone is an unbiased estimate of the light that
 // strategy can carry.
 //
-// Supported: every non-delta BSDF that reflects only (diffuse, Blinn-Phong), the
-// delta ones (mirror, conductor, dielectric: no connection at their vertices),
+// Supported: every non-delta BSDF that reflects only (diffuse, Blinn-Phong, the
+// microfacet conductor, plastic and glTF PBR), the delta ones (mirror, conductor,
+// dielectric, thin dielectric: no connection at their vertices),
 // triangle and sphere emitters, point and spot lights, the pinhole camera. The
 // scene contract refuses the rest for bdpt (service/scene/bdpt_support.py).
 #include "scene/scene_data.cl"

@@ -3,9 +3,8 @@
 Light tracing connects light vertices to the camera through the pinhole's
 importance, and light subpaths start on lights of finite extent: so bdpt takes
 the perspective camera only, and no directional or environment light. The
-microfacet-era materials are refused by the scene's material check (as for the
-photon mapper): the kernel's connections assume BSDFs that reflect only, or
-delta ones.
+kernel's connections assume BSDFs that reflect only, or delta ones: the scene's
+material check refuses the rough dielectric (BDPT_REFUSED_MATERIALS) by field.
 """
 
 from __future__ import annotations
@@ -13,6 +12,9 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from .lights import DirectionalLight, EnvironmentLight
+
+BDPT_REFUSED_MATERIALS = ("rough_dielectric",)
+"""Material types bdpt refuses: they transmit through a non-delta lobe (no reverse density there)."""
 
 if TYPE_CHECKING:
     from .scene import Scene

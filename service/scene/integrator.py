@@ -103,8 +103,8 @@ class BdptIntegrator(IntegratorBase):
     by every (s, t) strategy of at most ``max_depth`` segments, weighted by multiple
     importance sampling (power heuristic). Light tracing (t = 1) lands anywhere on
     the film: each tile carries a light image that the assembly adds once.
-    Supported: diffuse, blinn_phong, mirror, conductor and dielectric materials;
-    area, point and spot lights; the perspective camera (others are refused).
+    Supported: every material but rough_dielectric; area, point and spot lights;
+    the perspective camera (the others are refused, by field).
     """
 
     type: Literal["bdpt"] = Field(default="bdpt", description="`bdpt`: bidirectional path tracing")

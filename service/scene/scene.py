@@ -16,7 +16,7 @@ from typing import Any
 from pydantic import Field, ValidationError, ValidationInfo, model_validator
 
 from .animation import Animation
-from .bdpt_support import bdpt_problems
+from .bdpt_support import BDPT_REFUSED_MATERIALS, bdpt_problems
 from .camera import Camera
 from .errors import SceneError, format_validation_error
 from .film import Film
@@ -114,15 +114,17 @@ class Scene(ContractModel):
 
     def _unsupported_materials(self) -> list[tuple[tuple, str]]:
         """The photon mapper and the volume compositor shade the five classic materials only:
-        a microfacet-era material (materials.NEW_TYPES) in their scene is refused, by its field."""
+        a microfacet-era material (materials.NEW_TYPES) in their scene is refused, by its field;
+        bdpt refuses the ones that transmit without being delta (bdpt_support)."""
         if self.integrator.type == "path":
             return []
+        refused = BDPT_REFUSED_MATERIALS if self.integrator.type == "bdpt" else NEW_TYPES
         where = [(f"materials.{name}", m) for name, m in self.materials.items()]
         where += [(f"shapes[{i}].material", s.material) for i, s in enumerate(self.shapes) if not isinstance(s.material, str)]
         return [
             ((loc,), f"integrator.type {self.integrator.type}: {m.type} is not supported (use integrator.type path)")
             for loc, m in where
-            if m.type in NEW_TYPES
+            if m.type in refused
         ]
 
     # -- derived facts -------------------------------------------------------------
