@@ -1,7 +1,9 @@
 """Bidirectional path tracing through the farm: each tile's light image (light tracing's
 splats, anywhere on the film) travels in its tile EXR and is summed at assembly.
 
-* A bdpt job rendered by two worker processes equals the in-process render.
+* A bdpt job rendered by two worker processes equals the in-process render, also when
+  the worker of a tile is killed with -9 mid-tile (the tile is rendered again elsewhere,
+  its light image with it, and counted once).
 * Against the real API (no workers): a light image is counted once however often its tile
   is uploaded (at-least-once delivery); one outside the film, or on a job that is not
   bdpt, is a 422 naming it.
@@ -11,10 +13,13 @@ from __future__ import annotations
 
 import copy
 import json
+import os
+import signal
+import time
 
 import numpy as np
 import pytest
-from farm_fixtures import api_farm, assert_same_image, render_in_process, shared_farm, tiny_scene  # noqa: F401
+from farm_fixtures import api_farm, assert_same_image, farm_factory, render_in_process, shared_farm, tiny_scene  # noqa: F401
 
 from service.imaging.assemble import FilmAccumulator
 from service.imaging.light_image import LightImage
@@ -25,10 +30,10 @@ from tests.scenes import cornell_path
 from worker.render import SceneRenderer
 
 
-def bdpt_scene(name: str = "bdpt", spp: int = 8) -> dict:
+def bdpt_scene(name: str = "bdpt", spp: int = 8, height: int = 32) -> dict:
     d = json.loads(cornell_path().read_text())
     d["name"] = name
-    d["film"].update(width=32, height=32, tile_size=16)  # the Gaussian filter: splats reach past tiles
+    d["film"].update(width=32, height=height, tile_size=16)  # the Gaussian filter: splats reach past tiles
     d["integrator"] = {"type": "bdpt", "spp": spp, "max_depth": 4, "seed": 5}
     return d
 
@@ -45,6 +50,32 @@ def test_a_bdpt_job_through_the_farm_equals_the_in_process_render(shared_farm, t
         r = shared_farm.client.http.get(f"/v1/jobs/{jid}/tiles/{n}.exr")
         light = TileResult.from_exr_bytes(r.content).light
         assert light is not None and light.width > 16 and float(light.rgb.sum()) > 0.0, n
+
+
+def test_kill_9_mid_tile_and_the_bdpt_image_is_still_right(farm_factory, tmp_path):
+    scene = bdpt_scene(name="bdpt-kill", spp=384, height=16)  # two tiles of 3 passes (~1 s each here)
+    reference = render_in_process(scene)
+    farm = farm_factory(workers=1, lease=1.5)
+    victim = farm.wait_workers(1)[0]["id"]
+    farm.add_worker()
+    farm.wait_workers(2)
+    jid = farm.client.submit(scene)["id"]
+    deadline, caught = time.monotonic() + 60, None
+    while caught is None and time.monotonic() < deadline:
+        caught = next(
+            (t for t in farm.client.job(jid)["tiles"] if t["state"] == "rendering" and (t["progress"] or 0) > 0 and t["worker"] == victim),
+            None,
+        )
+        time.sleep(0.02)
+    assert caught is not None, "no tile of the victim was caught mid-render"
+    os.kill(farm.workers[0].pid, signal.SIGKILL)
+    farm.workers[0].wait()
+    job = farm.wait_job(jid, timeout=90)
+    assert job["state"] == "done", job
+    taken = job["tiles"][caught["index"]]
+    assert taken["worker"] != victim and taken["attempts"] == 2
+    farm.client.fetch_image(jid, tmp_path / "out.exr")
+    assert_same_image(tmp_path / "out.exr", reference)
 
 
 @pytest.fixture
