@@ -144,6 +144,21 @@ def test_microfacet_and_thin_materials_agree_with_the_path_tracer():
     np.testing.assert_allclose(rgb(d).mean(axis=(0, 1)), ref, rtol=0.015)
 
 
+def test_a_crop_has_the_light_of_the_whole_film_there():
+    whole = rgb(cornell(bdpt(64, seed=3)))
+    d = cornell(bdpt(64, seed=4))
+    d["film"]["crop"] = {"x0": 8, "y0": 4, "x1": 24, "y1": 20}
+    part = rgb(d)
+    assert part.shape == (16, 16, 3)
+    # Fewer light paths, each splatting for more (W H / window pixels): the same light.
+    np.testing.assert_allclose(part.mean(axis=(0, 1)), whole[4:20, 8:24].mean(axis=(0, 1)), rtol=0.03)
+    # Light tracing alone (direct light by t = 1): measured 2.5 % apart (noise); without the scale, 4x.
+    d["integrator"]["strategy"] = [2, 1]
+    traced = rgb(d).mean()
+    full = rgb(cornell(bdpt(64, seed=3, strategy=[2, 1])))[4:20, 8:24].mean()
+    assert abs(traced / full - 1) < 0.06, traced / full
+
+
 def test_tiled_equals_untiled_and_the_light_image_belongs_to_its_tile():
     whole = cornell(bdpt(8), tile=W)
     tiled = cornell(bdpt(8), tile=8)

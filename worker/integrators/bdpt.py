@@ -103,5 +103,8 @@ class BidirectionalTracer:
         self.light_film.add(xy[keep], rgbw[keep, :3])
 
     def light_image(self, spp: int) -> LightImage:
-        """The tile's light image: the splats' sums over the samples per pixel."""
-        return self.light_film.image(1.0 / spp)
+        """The tile's light image: the splats' sums over the samples per pixel. With a crop
+        only the window's pixels trace light paths, so each counts for W·H / (window pixels)."""
+        film = self.scene.film
+        x0, y0, x1, y1 = film.window()
+        return self.light_film.image(film.width * film.height / ((x1 - x0) * (y1 - y0)) / spp)
