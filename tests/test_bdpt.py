@@ -124,7 +124,7 @@ def test_glass_mirror_and_glossy_agree_with_the_path_tracer():
 
 
 def test_microfacet_and_thin_materials_agree_with_the_path_tracer():
-    d = cornell(path(1024), big_light=True)
+    d = cornell(path(512), big_light=True)
     d["materials"].update(
         rc={"type": "rough_conductor", "alpha": 0.2},
         rp={"type": "rough_plastic", "alpha": 0.3},

@@ -105,17 +105,19 @@ class LightFilm:
         fx, fy = film_xy[:, 0].astype(np.float64), film_xy[:, 1].astype(np.float64)
         px, py = np.floor(fx).astype(np.int64), np.floor(fy).astype(np.int64)
         value = rgb.astype(np.float64) * self.norm
+        # The filter is separable: one row of weights per axis and splat, then their outer product.
+        offsets = np.arange(-self.reach, self.reach + 1)
+        xs, ys = px[:, None] + offsets, py[:, None] + offsets  # (n, k) pixel columns and rows
+        wx = filter1(self.filter, xs + 0.5 - fx[:, None]) * ((xs >= self.x0) & (xs < self.x0 + self.w))
+        wy = filter1(self.filter, ys + 0.5 - fy[:, None]) * ((ys >= self.y0) & (ys < self.y0 + self.h))
+        w2 = (wy[:, :, None] * wx[:, None, :]).reshape(len(fx), -1)
+        idx = ((ys[:, :, None] - self.y0) * self.w + (xs[:, None, :] - self.x0)).reshape(len(fx), -1)
+        keep = w2 != 0.0
+        idx, w2 = idx[keep], w2[keep]
+        src = np.nonzero(keep)[0]
         flat = self.sum.reshape(-1, 3)
-        for dy in range(-self.reach, self.reach + 1):
-            y = py + dy
-            wy = filter1(self.filter, y + 0.5 - fy)
-            for dx in range(-self.reach, self.reach + 1):
-                x = px + dx
-                w = wy * filter1(self.filter, x + 0.5 - fx)
-                ok = (w != 0.0) & (x >= self.x0) & (x < self.x0 + self.w) & (y >= self.y0) & (y < self.y0 + self.h)
-                if ok.any():
-                    idx = (y[ok] - self.y0) * self.w + (x[ok] - self.x0)
-                    np.add.at(flat, idx, value[ok] * w[ok, None])
+        for c in range(3):  # bincount sums in input order: the same bits wherever it runs
+            flat[:, c] += np.bincount(idx, weights=value[src, c] * w2, minlength=self.w * self.h)
 
     def image(self, scale: float) -> LightImage:
         """The sums times ``scale`` (1 / spp), cut to the bounding box of their nonzero pixels."""
