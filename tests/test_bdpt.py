@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from service.imaging.light_image import LightFilm, filter1
 from service.protocol.tile_result import TileResult
 from service.scene import SceneError, validate_scene
 from service.scene.tiles import tile_grid
@@ -183,6 +184,30 @@ def test_tiled_equals_untiled_and_the_light_image_belongs_to_its_tile():
     np.testing.assert_array_equal(back.sum_wl, first.sum_wl)
     plain = rgb(cornell(path(2), tile=W))
     assert plain.shape == (W, W, 3)
+
+
+FILTERS = [{"type": "box"}, {"type": "tent", "radius": 1.3}, {"type": "gaussian"}, {"type": "mitchell", "radius": 2.5}]
+
+
+@pytest.mark.parametrize("flt", FILTERS, ids=lambda f: f["type"])
+def test_light_splats_spread_by_the_normalised_film_filter(flt):
+    film = validate_scene(cornell(bdpt(1)) | {"film": {"width": 24, "height": 20, "tile_size": 8, "filter": flt}}).film
+    rng = np.random.default_rng(3)
+    xy = (rng.random((40, 2)) * [30, 26] - 3).astype(np.float32)  # some near or past the edges
+    c = rng.random((40, 3)).astype(np.float32)
+    lf = LightFilm(film)
+    lf.add(xy, c)
+    X, Y = np.meshgrid(np.arange(24) + 0.5, np.arange(20) + 0.5)
+    brute = np.zeros((20, 24, 3))
+    for (x, y), col in zip(xy.astype(np.float64), c.astype(np.float64), strict=True):
+        brute += (filter1(film.filter, X - x) * filter1(film.filter, Y - y) * lf.norm)[..., None] * col
+    np.testing.assert_allclose(lf.sum, brute, rtol=1e-12, atol=1e-15)
+    # Over the positions within a pixel a splat adds its value on average (the camera samples'
+    # filtered estimate of the same pixels has the same expectation).
+    grid = (np.stack(np.meshgrid(np.arange(32), np.arange(32)), -1).reshape(-1, 2) + 0.5) / 32 + [12, 9]
+    many = LightFilm(film)
+    many.add(grid.astype(np.float32), np.ones((len(grid), 3), np.float32))
+    np.testing.assert_allclose(many.sum.sum(axis=(0, 1)) / len(grid), 1.0, rtol=2e-3)
 
 
 @pytest.mark.parametrize(
