@@ -6186,8 +6186,8 @@ components:
           $ref: '#/components/schemas/Film'
           description: 'the image: its size in pixels, its tiles, the reconstruction filter, a crop, the EXR precision'
         integrator:
-          description: 'how the image is computed: `path` (path tracing), `photon` (photon mapping) or `volume` (the density
-            grid)'
+          description: 'how the image is computed: `path` (path tracing), `photon` (photon mapping), `bdpt` (bidirectional
+            path tracing) or `volume` (the density grid)'
           discriminator:
             mapping:
               bdpt: '#/components/schemas/BdptIntegrator'
