@@ -44,7 +44,8 @@ class Scene(ContractModel):
     film: Film = Field(description="the image: its size in pixels, its tiles, the reconstruction filter, a crop, the EXR precision")
     integrator: Integrator = Field(
         default_factory=PathIntegrator,
-        description="how the image is computed: `path` (path tracing), `photon` (photon mapping), `bdpt` (bidirectional path tracing) or `volume` (the density grid)",
+        description="how the image is computed: `path` (path tracing), `photon` (photon mapping), "
+        "`bdpt` (bidirectional path tracing) or `volume` (the density grid)",
     )
     materials: dict[str, Material] = Field(
         default_factory=dict,
