@@ -12,6 +12,7 @@ import os
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -28,6 +29,25 @@ def write_image(path: str | os.PathLike, spec, pixels: np.ndarray) -> None:
         if out is None or not out.open(str(tmp), spec):
             raise OSError(f"cannot write {path}: {oiio.geterror()}")
         ok = out.write_image(pixels)
+        out.close()
+        if not ok:
+            raise OSError(f"cannot write {path}: {oiio.geterror()}")
+
+
+def write_images(path: str | os.PathLike, parts: list[tuple[Any, np.ndarray]]) -> None:
+    """Write several subimages (OpenImageIO spec, pixels) into one file (a multi-part EXR), atomically."""
+    import OpenImageIO as oiio
+
+    path = Path(path)
+    with atomic_path(path, suffix=path.suffix) as tmp:
+        out = oiio.ImageOutput.create(str(tmp))
+        if out is None or not out.open(str(tmp), [spec for spec, _ in parts]):
+            raise OSError(f"cannot write {path}: {oiio.geterror()}")
+        ok = True
+        for k, (spec, pixels) in enumerate(parts):
+            if k > 0:
+                ok = ok and out.open(str(tmp), spec, "AppendSubimage")
+            ok = ok and out.write_image(pixels)
         out.close()
         if not ok:
             raise OSError(f"cannot write {path}: {oiio.geterror()}")

@@ -74,6 +74,11 @@ def not_refinable(scene: Scene) -> str | None:
             "integrator.noise_threshold: an adaptively sampled job cannot be refined (each pixel block chose its own "
             "sample count); submit it with a lower noise_threshold"
         )
+    if integ.type == "bdpt":
+        return (
+            "integrator.type: a bdpt job cannot be refined yet (its light image is normalised by the job's spp as a whole); "
+            "submit it with more spp"
+        )
     if scene.animation is not None and scene.animation.frame_count() > 1:
         return "animation: a sequence of frames cannot be refined yet (refine renders a still's film on); submit it with more spp"
     return None

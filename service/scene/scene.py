@@ -16,6 +16,7 @@ from typing import Any
 from pydantic import Field, ValidationError, ValidationInfo, model_validator
 
 from .animation import Animation
+from .bdpt_support import BDPT_REFUSED_MATERIALS, bdpt_problems
 from .camera import Camera
 from .errors import SceneError, format_validation_error
 from .film import Film
@@ -43,7 +44,8 @@ class Scene(ContractModel):
     film: Film = Field(description="the image: its size in pixels, its tiles, the reconstruction filter, a crop, the EXR precision")
     integrator: Integrator = Field(
         default_factory=PathIntegrator,
-        description="how the image is computed: `path` (path tracing), `photon` (photon mapping) or `volume` (the density grid)",
+        description="how the image is computed: `path` (path tracing), `photon` (photon mapping), "
+        "`bdpt` (bidirectional path tracing) or `volume` (the density grid)",
     )
     materials: dict[str, Material] = Field(
         default_factory=dict,
@@ -95,6 +97,7 @@ class Scene(ContractModel):
         if self.volume is not None and self.integrator.type != "volume":
             errors.append((("volume",), f"the {self.integrator.type} integrator does not draw volumes; set integrator.type to volume"))
         errors += unsupported_lights(self)
+        errors += bdpt_problems(self)
         errors += self._unsupported_materials()
         if not self.shapes and not self.lights and self.volume is None:
             errors.append(((), "the scene has no shapes and no lights"))
@@ -112,15 +115,17 @@ class Scene(ContractModel):
 
     def _unsupported_materials(self) -> list[tuple[tuple, str]]:
         """The photon mapper and the volume compositor shade the five classic materials only:
-        a microfacet-era material (materials.NEW_TYPES) in their scene is refused, by its field."""
+        a microfacet-era material (materials.NEW_TYPES) in their scene is refused, by its field;
+        bdpt refuses the ones that transmit without being delta (bdpt_support)."""
         if self.integrator.type == "path":
             return []
+        refused = BDPT_REFUSED_MATERIALS if self.integrator.type == "bdpt" else NEW_TYPES
         where = [(f"materials.{name}", m) for name, m in self.materials.items()]
         where += [(f"shapes[{i}].material", s.material) for i, s in enumerate(self.shapes) if not isinstance(s.material, str)]
         out = [
             ((loc,), f"integrator.type {self.integrator.type}: {m.type} is not supported (use integrator.type path)")
             for loc, m in where
-            if m.type in NEW_TYPES
+            if m.type in refused
         ]
         out += [
             (

@@ -130,6 +130,13 @@ def _store_tile(farm: Farm, job_id: str, tile: int, fence: str, worker: str, dat
     wrong_samples = refine.check_tile_samples(farm.queue, job_id, result)
     if wrong_samples:  # rendered for another round of a refined job
         raise ApiError(409, f"body: {wrong_samples}")
+    if result.light is not None:
+        if scene.integrator.type != "bdpt":
+            raise ApiError(422, f"body: a light image, but the job's integrator is {scene.integrator.type}, not bdpt")
+        try:
+            result.light.check(scene.film.window())
+        except ValueError as e:
+            raise ApiError(422, f"body: {e}") from None
     # Written before the fence is re-checked atomically: a stale writer can only
     # replace the file with identical bytes (the RNG is keyed by pixel and sample).
     farm.storage.put_tile(job_id, tile, data)
