@@ -30,6 +30,7 @@ from service.scene.materials import (
     Diffuse,
     GltfPbr,
     Mirror,
+    Phong,
     RoughConductor,
     RoughDielectric,
     RoughPlastic,
@@ -147,6 +148,10 @@ def material_record(m) -> np.ndarray:
         rec["p0"] = m.exponent
         rec["c0"] = _rgb_or_texture(m.kd)
         rec["c1"] = m.ks
+    elif isinstance(m, Phong):
+        rec["flags"] = MAT_FLAG_TWO_SIDED if m.two_sided else 0
+        rec["p0"] = m.exponent
+        rec["c0"], rec["c1"], rec["c2"] = m.kd, m.ks, m.ambient
     elif isinstance(m, Mirror):
         rec["flags"] = MAT_FLAG_TWO_SIDED
         rec["c0"] = m.reflectance

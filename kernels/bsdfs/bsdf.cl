@@ -28,7 +28,7 @@
 typedef struct {
     li type;
     li flags;
-    lf p0;     // exponent (blinn_phong), ior (dielectric)
+    lf p0;     // exponent (blinn_phong, phong), ior (dielectric)
     lf p1;
     lv3 c0;    // reflectance / kd / eta / tint
     lv3 c1;    // ks / k
@@ -120,6 +120,7 @@ inline void bsdf_sample_merge(BsdfSample* s, const BsdfSample* t, li mask) {
 #include "bsdfs/thin_dielectric.cl"
 #include "bsdfs/rough_plastic.cl"
 #include "bsdfs/gltf_pbr.cl"
+#include "bsdfs/phong.cl"
 
 // The microfacet BSDFs' parameters from a record (kernels/layout/materials.py).
 inline ConductorFresnel material_conductor_fresnel(const Material* m) {
@@ -168,6 +169,8 @@ inline lv3 bsdf_eval(const Material* m, lv3 wo, lv3 wi) {
             GltfPbr g = material_gltf_pbr(m);
             f = v3_sel(is, gltf_pbr_eval(&g, wo, wi), f);
         }
+        is = m->type == MAT_PHONG;
+        if (lany(is)) f = v3_sel(is, phong_eval(m, wo, wi), f);
     }
     return f;
 }
@@ -193,6 +196,8 @@ inline lf bsdf_pdf(const Material* m, lv3 wo, lv3 wi) {
             GltfPbr g = material_gltf_pbr(m);
             p = is ? gltf_pbr_pdf(&g, wo, wi) : p;
         }
+        is = m->type == MAT_PHONG;
+        if (lany(is)) p = is ? phong_pdf(m, wo, wi) : p;
     }
     return p;
 }
@@ -279,13 +284,20 @@ inline li bsdf_sample(const Material* m, lv3 wo, lf u_lobe, lv2 u, lf eta_rel, B
         bsdf_sample_merge(s, &t, is);
         ok = is ? o : ok;
     }
+    is = m->type == MAT_PHONG;
+    if (lany(is)) {
+        t = *s;
+        li o = phong_sample(m, wo, u_lobe, u, &t);
+        bsdf_sample_merge(s, &t, is);
+        ok = is ? o : ok;
+    }
     return ok;
 }
 
 // The reflectance an AOV reports for a material (the first-hit "albedo").
 inline lv3 material_albedo(const Material* m) {
     lv3 a = m->c0;
-    a = v3_sel(m->type == MAT_BLINN_PHONG, v3_add(m->c0, m->c1), a);
+    a = v3_sel((m->type == MAT_BLINN_PHONG) | (m->type == MAT_PHONG), v3_add(m->c0, m->c1), a);
     a = v3_sel(m->type == MAT_CONDUCTOR, m->c2, a);
     li rc = m->type == MAT_ROUGH_CONDUCTOR;
     if (lany(rc)) {  // the reflectance at normal incidence

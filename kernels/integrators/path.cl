@@ -276,6 +276,8 @@ __kernel void path_trace(
             lv3 ns = v3_sel(front, s.ns, v3_neg(s.ns));
             const lf eta_rel = material_orient(&m, front);
             live &= front | ((m.flags & MAT_FLAG_TWO_SIDED) != 0);  // every two-sided-by-nature type has the flag
+            const li ambient = live & (m.type == MAT_PHONG);  // Phong's non-physical ambient term (c2): emission-like
+            if (lany(ambient)) L = v3_sel(ambient, v3_add(L, v3_mul(beta, m.c2)), L);
             ns = v3_sel(v3_dot(ns, wo) <= 0.0f, ng, ns);   // shading normal facing away: fall back to geometry
             lv3 tt, tb;
             onb_from_normal(ns, &tt, &tb);

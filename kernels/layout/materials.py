@@ -23,6 +23,8 @@ textures yet, so their p1 is a parameter, not a texture index):
                     c1 = the coat's specular reflectance,
                     c2 = (alpha_u, alpha_v, F_dr of the coat from inside)
   gltf_pbr          p0 = metallic, p1 = roughness; c0 = base colour
+  phong             p0 = exponent; c0 = kd, c1 = ks, c2 = ambient (the path
+                    integrator adds beta * c2 where a path meets it: non-physical)
 
 (The record has room in the triples' fourth words, but a Material with more
 fields costs the classic materials' packets registers: 2 % of the Cornell box.)
@@ -44,6 +46,7 @@ MATERIAL_CODES = {
     "thin_dielectric": 7,
     "rough_plastic": 8,
     "gltf_pbr": 9,
+    "phong": 10,
 }
 
 CODES = Constants({f"MAT_{t.upper()}": c for t, c in MATERIAL_CODES.items()}, "material type codes")

@@ -4,6 +4,14 @@
 * ``blinn_phong``  f = kd/π + ks·(n+8)/(8π)·(N·H)^n (energy-normalised Blinn-Phong: Real-Time
                    Rendering, 4th ed., §9.8); samples the half vector from (n+1)/(2π)·cos^n θ_h, or the diffuse
                    lobe, chosen by the lobes' weights. kd + ks must not exceed 1 per channel.
+* ``phong``        f = kd/π + ks·(n+2)/(2π)·(R·wi)^n, R the mirror direction of wo (the energy-normalised
+                   "modified Phong" of Lafortune & Willems 1994); samples wi about R from (n+1)/(2π)·cos^n α, or
+                   the diffuse lobe, chosen by the lobes' weights. kd + ks must not exceed 1 per channel. Its
+                   ``ambient`` colour (default black) is the classic constant term k_a·I_a, for matching
+                   classic renders: the path integrator adds it, times the path throughput, wherever a path
+                   scatters off the surface (within ``max_depth``), as if the surface emitted it in every
+                   direction: non-physical (it adds light no light source emitted). RGB only, no textures;
+                   the path integrator only (photon and volume refuse it).
 * ``mirror``       ideal specular reflection scaled by ``reflectance``.
 * ``conductor``    ideal specular reflection with the Fresnel reflectance of a metal of
                    complex index ``eta + i·k`` (per RGB channel), times ``tint``.
@@ -86,6 +94,26 @@ class BlinnPhong(ContractModel):
 
     def textures(self) -> dict[str, Texture]:
         return {} if isinstance(self.kd, tuple) else {"kd": self.kd}
+
+
+class Phong(ContractModel):
+    type: Literal["phong"] = Field(default="phong", description="`phong`: energy-normalised Phong, (R·wi)^n about the mirror direction")
+    kd: Albedo = Field(default=(0.5, 0.5, 0.5), description="diffuse reflectance, linear RGB")
+    ks: Albedo = Field(default=(0.04, 0.04, 0.04), description="specular reflectance, linear RGB; kd + ks <= 1 per channel")
+    exponent: float = Field(default=64.0, ge=1.0, le=100000.0, description="Phong shininess n of (R·wi)^n")
+    ambient: RGB = Field(
+        default=(0.0, 0.0, 0.0),
+        description="classic ambient term k_a·I_a (linear RGB, >= 0), added as constant emission wherever a path scatters "
+        "off the surface: non-physical, for matching classic renders",
+    )
+    two_sided: bool = Field(default=True, description="shade the back face as the front; false: the back face is black")
+
+    @model_validator(mode="after")
+    def _energy(self) -> Phong:
+        for i in range(3):
+            if self.kd[i] + self.ks[i] > 1.0 + 1e-6:
+                raise ValueError(f"ks: kd + ks must be <= 1 in every channel (channel {i} is {self.kd[i] + self.ks[i]:.3g})")
+        return self
 
 
 class Mirror(ContractModel):
@@ -310,12 +338,13 @@ class TwoSided(ContractModel):
     )
 
 
-NEW_TYPES = ("rough_conductor", "rough_dielectric", "thin_dielectric", "rough_plastic", "gltf_pbr", "two_sided")
+NEW_TYPES = ("rough_conductor", "rough_dielectric", "thin_dielectric", "rough_plastic", "gltf_pbr", "two_sided", "phong")
 """The microfacet-era types (phase 2): the photon and volume integrators refuse them (scene.py)."""
 
 Material = Annotated[
     Diffuse
     | BlinnPhong
+    | Phong
     | Mirror
     | Conductor
     | Dielectric
