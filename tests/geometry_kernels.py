@@ -54,9 +54,9 @@ __kernel void sph_pairs(__global const float* restrict packets, int n_prim,
     const float tmax = org[r].w;
     const float a = dot(d, d);
     __global const float* pk = packets + (size_t)j * SPH_ROWS * GEOM_PACKET_W;
-    float t = tmax;
+    float t = tmax, u = 0.0f, v = 0.0f;
     int prim = 0;
-    const bool hit = sph_packet_closest(pk, o, d, a, 1.0f / a, &t, &prim);
+    const bool hit = sph_packet_closest(pk, o, d, a, 1.0f / a, &t, &prim, &u, &v);
     out[gid] = hit ? (float4)(t, 0.0f, 0.0f, as_float(prim)) : (float4)(-1.0f, 0.0f, 0.0f, as_float(0));
     any_out[gid] = sph_packet_any(pk, o, d, a, 1.0f / a, tmax) ? 1 : 0;
 }

@@ -189,11 +189,12 @@ def test_a_wrong_track_is_refused_naming_the_track(track, message):
 
 def test_a_frame_whose_object_fails_its_own_check_names_the_track():
     scene = animated()
-    scene["animation"]["tracks"][2]["keys"][1]["value"]["scale"] = [1, 2, 1]  # the sphere's transform, non-uniform
+    scene["shapes"][0]["emission"] = [1, 1, 1]
+    scene["animation"]["tracks"][2]["keys"][1]["value"]["scale"] = [1, 2, 1]  # the sphere's transform: an emitting ellipsoid
     with pytest.raises(SceneError) as e:
         validate_scene(scene)
     assert e.value.messages == [
-        "animation.tracks[2]: at frame 2, shapes[0].transform: a sphere accepts only uniform scale (use a mesh for an ellipsoid)"
+        "animation.tracks[2]: at frame 2, shapes[0].emission: an ellipsoid (a sphere with a non-uniform scale) cannot emit yet; use a mesh"
     ]
 
 

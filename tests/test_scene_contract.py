@@ -57,7 +57,10 @@ def test_examples_validate():
         (lambda d: d["shapes"][0].update(radius=-1), "shapes[0].radius: must be > 0"),
         (lambda d: d["shapes"][0].update(emission=[1, -2, 0]), "shapes[0].emission[1]: must be >= 0"),
         (lambda d: d["shapes"][0].update(radious=2), "shapes[0].radious: is not a known field"),
-        (lambda d: d["shapes"][0].update(transform=[{"scale": [1, 2, 1]}]), "shapes[0].transform: a sphere accepts only uniform scale"),
+        (
+            lambda d: d["shapes"][0].update(transform=[{"scale": [1, 2, 1]}], emission=[1, 1, 1]),
+            "shapes[0].emission: an ellipsoid (a sphere with a non-uniform scale) cannot emit yet",
+        ),
         (lambda d: d["shapes"][0].update(transform=[{"scale": 0}]), "shapes[0].transform[0].scale: scale factors must be non-zero"),
         (lambda d: d["shapes"][0].update(transform=[{"spin": 3}]), "shapes[0].transform[0]: a transform step has exactly one of"),
         (

@@ -76,7 +76,7 @@ class SceneRenderer:
         # The BVH builds (in C, without the GIL, on its own threads) while this thread
         # uploads the scene buffers, which need only the compiled scene.
         with ThreadPoolExecutor(1, thread_name_prefix="clfarm-bvh") as pool:
-            build = pool.submit(GeometryBuffers.build, cs.triangles, cs.spheres, parallelograms=cs.parallelograms)
+            build = pool.submit(GeometryBuffers.build, cs.triangles, cs.spheres, parallelograms=cs.parallelograms, ellipsoids=cs.ellipsoids)
             self.scene_buffers = SceneBuffers(self.device, cs)
             self.geometry = build.result()
         self.device_geometry = self.geometry.upload(self.device)

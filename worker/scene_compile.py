@@ -42,6 +42,7 @@ from service.scene.shapes import Box, Mesh, Quad, Rectangle, Sphere
 from service.scene.transforms import transform_normals, transform_points
 
 from .assets import AssetSource
+from .bvh.ellipsoids import Ellipsoids
 from .fresnel_diffuse import diffuse_fresnel_reflectance
 from .geometry import find_parallelograms
 from .tessellation import needs_tessellation, tessellate_shape
@@ -55,6 +56,7 @@ CAMERA_CODES = cameras.TYPES.values
 PRIM_FLAG_EMIT_TWO_SIDED, PRIM_FLAG_FLIPPED, PRIM_FLAG_TEXTURED = (
     scene_records.PRIM_FLAGS[f"PRIM_FLAG_{f}"] for f in ("EMIT_TWO_SIDED", "FLIPPED", "TEXTURED")
 )
+PRIM_FLAG_ELLIPSOID = scene_records.PRIM_FLAGS["PRIM_FLAG_ELLIPSOID"]
 MAT_FLAG_TWO_SIDED = materials.FLAGS["MAT_FLAG_TWO_SIDED"]
 MAT_FLAG_F82 = materials.FLAGS["MAT_FLAG_F82"]
 MATERIAL_CODES = materials.MATERIAL_CODES
@@ -103,6 +105,9 @@ class CompiledScene:
     # (k, 2) int32: triangle pairs (a, b) of rectangles, quads and box faces that are
     # parallelograms (a = (p0, p1, p2), b = (p0, p2, p3)): GeometryBuffers.build's input
     parallelograms: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int32))
+    # the spheres that are ellipsoids (a non-uniform transform) and their maps x = c + A u:
+    # GeometryBuffers.build's `ellipsoids` (worker/bvh/ellipsoids.py)
+    ellipsoids: Ellipsoids = field(default_factory=Ellipsoids.none)
 
     @property
     def n_lights(self) -> int:
@@ -368,6 +373,9 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
     pair_chunks: list[np.ndarray] = []  # candidate parallelograms: each quad's two triangles
     n_tris = 0
     spheres, sphere_info = [], []
+    ell_index: list[int] = []
+    ell_centre: list[np.ndarray] = []
+    ell_matrix: list[np.ndarray] = []
     emissions: list[tuple[float, float, float]] = []
     for si, shape in enumerate(scene.shapes):
         mat = material_index(shape, si)
@@ -378,9 +386,16 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
             emission = len(emissions)
             emissions.append(shape.emission)
         if isinstance(shape, Sphere):
-            c, r = shape.world_center_radius()
+            c, r = shape.world_center_radius()  # an ellipsoid's bounding sphere: bounds and uv scale
+            flags |= PRIM_FLAG_FLIPPED if shape.flip_normals else 0
+            if shape.is_ellipsoid():
+                ce, a = shape.ellipsoid_map()
+                ell_index.append(len(spheres))
+                ell_centre.append(ce)
+                ell_matrix.append(a)
+                flags |= PRIM_FLAG_ELLIPSOID
             spheres.append((*c, r))
-            sphere_info.append((mat, -1, emission, flags | (PRIM_FLAG_FLIPPED if shape.flip_normals else 0)))
+            sphere_info.append((mat, -1, emission, flags))
             continue
         tris, nrms, uvs = _shape_triangles(shape, assets, scene)
         matrix = shape.matrix()
@@ -463,6 +478,7 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
         camera=camera_vectors(scene),
         shape_of_triangle=owner,
         parallelograms=pairs,
+        ellipsoids=Ellipsoids(np.asarray(ell_index, np.int64), np.asarray(ell_centre).reshape(-1, 3), np.asarray(ell_matrix).reshape(-1, 3, 3)),
     )
 
 

@@ -240,10 +240,7 @@ inline bool bvh_trace(__global const float* restrict nodes, __global const float
                 }
             } else {
                 for (int i = 0; i < npk; ++i, pk += SPH_ROWS * GEOM_PACKET_W)
-                    if (sph_packet_closest(pk, R.o, R.d, R.a, R.inva, &tcur, &prim)) {
-                        found = true;
-                        hu = hv = 0.0f;
-                    }
+                    found |= sph_packet_closest(pk, R.o, R.d, R.a, R.inva, &tcur, &prim, &hu, &hv);
             }
         }
         if (pop) {

@@ -17,6 +17,13 @@
 
 #define SPH_TOL 1.0e-6f
 
+#include "geometry/ellipsoid_intersector.cl"
+
+// Whether a packet has ellipsoid lanes (radius < 0: geometry/ellipsoid_intersector.cl).
+inline bool sph_packet_has_ellipsoids(__global const float* restrict pk) {
+    return pk_any(PK_LOAD(pk, SPH_RADIUS_ROW) < (PKF)(0.0f));
+}
+
 inline PKF sph_sqrt(PKF x) {
     PkLanes l;
     l.v = GEOM_MAX(x, (PKF)(0.0f));
@@ -67,14 +74,17 @@ inline VF P##_root(__global const float* restrict pk, int k, const P##Quadratic*
 #define SPH_PK_LOAD(pk, k, row) PK_LOAD(pk, row)
 SPHERE_TEST_DEFINE(sph_pk, PKF, float, PKF, PKI, SPH_PK_LOAD, sph_sqrt, GEOM_MIN)
 
-// Closest sphere of the packet with t < *t: updates *t and *prim (-(index + 1)).
+// Closest sphere of the packet with t < *t: updates *t, *prim (-(index + 1)) and *u, *v
+// (0 for a sphere, an ellipsoid's octahedral normal).
 inline bool sph_packet_closest(__global const float* restrict pk, float3 o, float3 d, float a, float inva,
-                               float* t, int* prim) {
+                               float* t, int* prim, float* u, float* v) {
+    // ellipsoid lanes first (their NaN centres never pass the sphere test below)
+    const bool ell = sph_packet_has_ellipsoids(pk) && ell_packet_hit(pk, o, d, t, prim, u, v, 0);
     const sph_pkQuadratic q = sph_pk_quadratic(pk, 0, o.x, o.y, o.z, d.x, d.y, d.z, a, inva);
-    if (!pk_any(q.ok)) return false;
+    if (!pk_any(q.ok)) return ell;
     const PKF th = sph_pk_root(pk, 0, &q, inva);
     const PKI ok = q.ok & (th > 0.0f) & (th < (PKF)(*t));
-    if (!pk_any(ok)) return false;
+    if (!pk_any(ok)) return ell;
     PkLanes tm;
     tm.v = ok ? th : (PKF)(RAY_TMAX_F);
     const float best = pk_hmin(tm.v);
@@ -82,11 +92,17 @@ inline bool sph_packet_closest(__global const float* restrict pk, float3 o, floa
     for (int i = GEOM_PACKET_W - 1; i >= 0; --i)
         if (tm.a[i] == best) lane = i;
     *t = best;
+    *u = *v = 0.0f;
     *prim = -as_int(pk[SPH_ID_ROW * GEOM_PACKET_W + lane]) - 1;
     return true;
 }
 
 inline bool sph_packet_any(__global const float* restrict pk, float3 o, float3 d, float a, float inva, float tmax) {
+    if (sph_packet_has_ellipsoids(pk)) {
+        float t = tmax, u, v;
+        int prim;
+        if (ell_packet_hit(pk, o, d, &t, &prim, &u, &v, 1)) return true;
+    }
     const sph_pkQuadratic q = sph_pk_quadratic(pk, 0, o.x, o.y, o.z, d.x, d.y, d.z, a, inva);
     if (!pk_any(q.ok)) return false;
     const PKF th = sph_pk_root(pk, 0, &q, inva);

@@ -85,8 +85,14 @@ inline mt_raysHit pt_par(__global const float* restrict pk, int k, const PacketR
     return mt_rays_par(pk, k, R->o.x, R->o.y, R->o.z, R->d.x, R->d.y, R->d.z, R->dsc, R->ddet, esc, tolk);
 }
 
-// The hit distance of sphere k where a ray hits it (> 0), else <= 0.
-inline lf pt_sph(__global const float* restrict pk, int k, const PacketRays* R) {
+ELLIPSOID_TEST_DEFINE(ell_rays, lf, lf_abs, lf_safe_sqrt, lf_min)
+
+// The hit distance of sphere k where a ray hits it (> 0), else <= 0; an ellipsoid (radius < 0)
+// also gives its octahedral normal in *nu, *nv (0 for a sphere).
+inline lf pt_sph(__global const float* restrict pk, int k, const PacketRays* R, lf* nu, lf* nv) {
+    *nu = *nv = LF(0.0f);
+    if (pk[SPH_RADIUS_ROW * GEOM_PACKET_W + k] < 0.0f)
+        return ell_rays_hit(ELL_RECORD(pk, k), R->o.x, R->o.y, R->o.z, R->d.x, R->d.y, R->d.z, nu, nv);
     const sph_raysQuadratic q = sph_rays_quadratic(pk, k, R->o.x, R->o.y, R->o.z, R->d.x, R->d.y, R->d.z, R->a, R->inva);
     const lf th = sph_rays_root(pk, k, &q, R->inva);
     return q.ok ? th : LF(-1.0f);
@@ -216,7 +222,8 @@ inline __attribute__((always_inline)) int packet_traverse(__global const float* 
                     __global const int* ids = (__global const int*)(pk + SPH_ID_ROW * GEOM_PACKET_W);
                     for (int k = 0; k < GEOM_PACKET_W; ++k) {
                         if (k > 0 && ids[k] == ids[k - 1]) break;
-                        const lf th = pt_sph(pk, k, R);
+                        lf nu, nv;
+                        const lf th = pt_sph(pk, k, R, &nu, &nv);
                         const li ok = (th > 0.0f) & (th < tc);
                         hits |= ok;
                         if (any) {
@@ -225,8 +232,8 @@ inline __attribute__((always_inline)) int packet_traverse(__global const float* 
                             tc = ok ? th : tc;
                             tnm = ok ? th : tnm;
                             tdn = ok ? LF(1.0f) : tdn;
-                            unm = ok ? LF(0.0f) : unm;
-                            vnm = ok ? LF(0.0f) : vnm;
+                            unm = ok ? nu : unm;
+                            vnm = ok ? nv : vnm;
                             pr = ok ? LI(-ids[k] - 1) : pr;
                         }
                     }

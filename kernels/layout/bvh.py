@@ -17,6 +17,13 @@
   e1 = p1 - p0, e2 = p3 - p0, dk its closure slack
   (kernels/geometry/parallelogram_intersector.cl). Unused lanes repeat a
   primitive of the same leaf.
+* An ellipsoid (a sphere under a non-uniform scale) is a lane of a sphere packet
+  marked by radius < 0: its centre rows are NaN (the sphere test never hits it),
+  its tolbase row holds (int bits) the offset in floats, from the packet's first
+  float, of its `ELLIPSOID` record, 16 floats appended after the tree's packets:
+  the centre, the inverse of the 3x3 map A from the unit sphere (x = c + A u),
+  row-major, and the tolerance base of the unit-sphere test in object space
+  (kernels/geometry/ellipsoid_intersector.cl; worker/bvh/ellipsoids.py).
 """
 
 from __future__ import annotations
@@ -44,6 +51,11 @@ NODE = packed(
 TRIANGLE = Rows("TRI", ("v0_x", "v0_y", "v0_z", "e1_x", "e1_y", "e1_z", "e2_x", "e2_y", "e2_z", "id"))
 PARALLELOGRAM = Rows("PAR", ("p0_x", "p0_y", "p0_z", "e1_x", "e1_y", "e1_z", "e2_x", "e2_y", "e2_z", "ida", "dk", "idb"))
 SPHERE = Rows("SPH", ("c_x", "c_y", "c_z", "radius", "tolbase", "id"))
+ELLIPSOID = Rows(
+    "ELL",
+    ("c_x", "c_y", "c_z", "m00", "m01", "m02", "m10", "m11", "m12", "m20", "m21", "m22", "tolbase", "pad0", "pad1", "pad2"),
+    doc="one ellipsoid's record (words, not rows): centre, inverse map A^-1 row-major, tolerance base",
+)
 
 LEAF_KINDS = Constants({"LEAF_TRI": 0, "LEAF_SPH": 1, "LEAF_PAR": 2}, "the primitive kind of a leaf")
 
@@ -61,4 +73,4 @@ CONSTANTS = Constants(
     "BVH node and leaf-code constants",
 )
 
-FAMILY = (NODE, TRIANGLE, PARALLELOGRAM, SPHERE, LEAF_KINDS, CONSTANTS)
+FAMILY = (NODE, TRIANGLE, PARALLELOGRAM, SPHERE, ELLIPSOID, LEAF_KINDS, CONSTANTS)

@@ -12,8 +12,9 @@ from __future__ import annotations
 from .records import Constants, packed
 
 PRIM_FLAGS = Constants(
-    {"PRIM_FLAG_EMIT_TWO_SIDED": 1, "PRIM_FLAG_FLIPPED": 2, "PRIM_FLAG_TEXTURED": 4},
-    "primitive flags: emission two-sided, normals flipped (spheres), textured material (the hit computes its (u, v))",
+    {"PRIM_FLAG_EMIT_TWO_SIDED": 1, "PRIM_FLAG_FLIPPED": 2, "PRIM_FLAG_TEXTURED": 4, "PRIM_FLAG_ELLIPSOID": 8},
+    "primitive flags: emission two-sided, normals flipped (spheres), textured material (the hit computes its (u, v)), "
+    "an ellipsoid (a sphere record whose hit (u, v) is its world normal, octahedral)",
 )
 
 PRIM_INFO = packed("PrimInfo", "PRIM_INFO", [("material", "int", 1), ("light", "int", 1), ("emission", "int", 1), ("flags", "int", 1)])

@@ -144,6 +144,14 @@ inline Surface surface_at_hit(const SceneData* sd, lv3 o, lv3 d, lf t, lf u, lf 
         lv3 centre = v4_xyz(c);
         lv3 n = v3_normalize(v3_sub(v3_madd(o, d, t), centre));
         lv3 p = v3_madd(centre, n, c.w);  // re-project: removes the error of o + t d
+        const li ell = sph & ((si.w & PRIM_FLAG_ELLIPSOID) != 0);
+        if (lany(ell)) {  // the intersector's world normal (octahedral in u, v: geometry/ellipsoid_intersector.cl)
+            const lf ez = 1.0f - lf_abs(u) - lf_abs(v);
+            const lf ex = ez >= 0.0f ? u : (1.0f - lf_abs(v)) * (u >= 0.0f ? LF(1.0f) : LF(-1.0f));
+            const lf ey = ez >= 0.0f ? v : (1.0f - lf_abs(u)) * (v >= 0.0f ? LF(1.0f) : LF(-1.0f));
+            n = v3_sel(ell, v3_normalize(v3(ex, ey, ez)), n);
+            p = v3_sel(ell, v3_madd(o, d, t), p);
+        }
         n = v3_sel((si.w & PRIM_FLAG_FLIPPED) != 0, v3_neg(n), n);
         s.p = v3_sel(sph, p, s.p);
         s.ng = v3_sel(sph, n, s.ng);

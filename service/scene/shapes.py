@@ -11,7 +11,8 @@ around.
                  Wavefront OBJ / PLY ``file`` (a path relative to the scene file), or a
                  farm ``asset`` (its sha256, with ``format``). Triangles wind
                  counter-clockwise about their normal.
-* ``sphere``     ``center``, ``radius``; a transform may move, rotate and scale it uniformly.
+* ``sphere``     ``center``, ``radius``; a transform may move, rotate and scale it (a non-uniform scale makes
+                 it an ellipsoid, intersected analytically in object space; an ellipsoid cannot emit yet).
 * ``rectangle``  the square [−1, 1]² in the z = 0 plane, normal +z, placed by ``transform``.
 * ``quad``       four explicit corners p0 p1 p2 p3 (counter-clockwise about the normal).
 * ``box``        the axis-aligned box [min, max] (default [−1, 1]³), outward normals, then
@@ -171,20 +172,37 @@ class Mesh(ShapeBase):
 class Sphere(ShapeBase):
     type: Literal["sphere"] = Field(default="sphere", description="`sphere`: an analytic sphere")
     center: Vec3 = Field(default=(0.0, 0.0, 0.0), description="centre in object space (world units), before `transform`")
-    radius: float = Field(default=1.0, gt=0.0, description="radius in object space (world units); `transform` may scale it uniformly")
+    radius: float = Field(
+        default=1.0,
+        gt=0.0,
+        description="radius in object space (world units); a `transform` that scales unevenly makes it an ellipsoid",
+    )
 
     @model_validator(mode="after")
-    def _uniform_scale(self, info: ValidationInfo) -> Sphere:
+    def _ellipsoid(self, info: ValidationInfo) -> Sphere:
         bound = limits_of(info).max_coordinate
         if self.radius > bound:
             raise ValueError(f"radius: {self.radius:g} is beyond the limit max_coordinate={bound} (world units)")
-        m = self.matrix()[:3, :3]
-        s = np.linalg.svd(m, compute_uv=False)
-        if s.max() - s.min() > 1e-6 * s.max():
-            raise ValueError("transform: a sphere accepts only uniform scale (use a mesh for an ellipsoid)")
+        s = np.linalg.svd(self.matrix()[:3, :3], compute_uv=False)
+        if s.min() <= 1e-9 * s.max():
+            raise ValueError("transform: flattens the sphere (a scale of 0 along some axis)")
+        if self.is_ellipsoid() and self.emission is not None and max(self.emission) > 0.0:
+            raise ValueError("emission: an ellipsoid (a sphere with a non-uniform scale) cannot emit yet; use a mesh")
         return self
 
+    def is_ellipsoid(self) -> bool:
+        """Whether the transform scales unevenly (singular values differ by more than 1e-6, relatively)."""
+        s = np.linalg.svd(self.matrix()[:3, :3], compute_uv=False)
+        return bool(s.max() - s.min() > 1e-6 * s.max())
+
+    def ellipsoid_map(self) -> tuple[np.ndarray, np.ndarray]:
+        """(c, A): the world surface is c + A u over unit vectors u (A: the transform's 3x3 part
+        times the radius), float64."""
+        m = self.matrix()
+        return m[:3, :3] @ np.asarray(self.center) + m[:3, 3], m[:3, :3] * self.radius
+
     def world_center_radius(self) -> tuple[np.ndarray, float]:
+        """Centre and radius; for an ellipsoid the largest semi-axis (a bounding sphere)."""
         m = self.matrix()
         c = m[:3, :3] @ np.asarray(self.center) + m[:3, 3]
         scale = float(np.linalg.svd(m[:3, :3], compute_uv=False).max())

@@ -6,9 +6,12 @@
  * float32 buffers the device traverses (kernels/geometry/bvh_layout.cl
  * documents the layout; keep both in sync).
  *
- *   build(triangles, spheres, packet_width, max_leaf, bins, max_depth, packet_cost, pairs=None, small_tree=0, threads=1)
+ *   build(triangles, spheres, packet_width, max_leaf, bins, max_depth, packet_cost, pairs=None, small_tree=0, threads=1,
+ *         sphere_boxes=None)
  *     triangles: buffer of float32, n*9 values (v0 v1 v2 per triangle)
  *     spheres:   buffer of float32, m*4 values (cx cy cz r per sphere)
+ *     sphere_boxes: None, or buffer of float32, m*6 values (lo xyz, hi xyz): the boxes the
+ *                sphere tree is built over instead of centre +- r (an ellipsoid's exact box)
  *     pairs:     buffer of int32, k*2 values: triangles (a, b) that form one
  *                parallelogram, a = (p0, p1, p2), b = (p0, p2, p3) (checked by
  *                worker/geometry.py; here only range and uniqueness). Each pair is
@@ -565,6 +568,7 @@ static float *fbuf_grow(FBuf *f, int64_t k) {
 typedef struct {
     const float *tris;    /* n*9 */
     const float *sph;     /* m*4 */
+    const float *sph_box; /* m*6 (lo, hi) or NULL: the boxes of the sphere tree's primitives */
     const int32_t *pairs; /* k*2: the triangles of each parallelogram */
     const int32_t *prim_of; /* triangle tree refs: the unpaired triangles, then ~q per pair q (NULL: no pairs) */
     int kind;             /* the tree: 0 triangles and parallelograms, 1 spheres */
@@ -790,6 +794,12 @@ static int build_tree(Collapse *C, int64_t n, int32_t *root_ref, Box *root_box, 
         } else {
             const float *s = C->sph + i * 4;
             float rad = fabsf(s[3]);
+            if (C->sph_box) {  /* given (an ellipsoid's exact box), already rounded outward */
+                for (int a = 0; a < 3; a++) {
+                    r->lo[a] = C->sph_box[i * 6 + a];
+                    r->hi[a] = C->sph_box[i * 6 + 3 + a];
+                }
+            } else
             for (int a = 0; a < 3; a++) {
                 /* round outward: the box must contain the float sphere */
                 r->lo[a] = nextafterf(s[a] - rad, -INFINITY);
@@ -839,12 +849,12 @@ static int get_float_buffer(PyObject *obj, Py_buffer *view, const char *what) {
 
 static PyObject *py_build(PyObject *self, PyObject *args, PyObject *kw) {
     static char *kwlist[] = {"triangles", "spheres", "packet_width", "max_leaf", "bins", "max_depth", "packet_cost",
-                             "pairs", "small_tree", "threads", NULL};
-    PyObject *tri_obj, *sph_obj, *pair_obj = Py_None;
+                             "pairs", "small_tree", "threads", "sphere_boxes", NULL};
+    PyObject *tri_obj, *sph_obj, *pair_obj = Py_None, *box_obj = Py_None;
     int width = 8, max_leaf = 8, bins = 16, max_depth = 38, small_tree = 0, threads = 1;
     double packet_cost = 1.0;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "OO|iiiidOii", kwlist, &tri_obj, &sph_obj, &width, &max_leaf, &bins,
-                                     &max_depth, &packet_cost, &pair_obj, &small_tree, &threads))
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "OO|iiiidOiiO", kwlist, &tri_obj, &sph_obj, &width, &max_leaf, &bins,
+                                     &max_depth, &packet_cost, &pair_obj, &small_tree, &threads, &box_obj))
         return NULL;
     if (small_tree < 0 || small_tree > 8 * width) return PyErr_Format(PyExc_ValueError, "small_tree must be in 0..%d", 8 * width);
     if (!(packet_cost > 0.0 && packet_cost < 100.0)) return PyErr_Format(PyExc_ValueError, "packet_cost must be in (0, 100)");
@@ -862,6 +872,18 @@ static PyObject *py_build(PyObject *self, PyObject *args, PyObject *kw) {
         PyBuffer_Release(&tv);
         PyBuffer_Release(&sv);
         return PyErr_Format(PyExc_ValueError, "triangles must hold n*9 and spheres m*4 float32 values");
+    }
+    Py_buffer bv = {0};
+    int have_boxes = 0;
+    if (box_obj != Py_None) {
+        if (get_float_buffer(box_obj, &bv, "sphere_boxes") < 0) { PyBuffer_Release(&tv); PyBuffer_Release(&sv); return NULL; }
+        have_boxes = 1;
+        if (bv.len != ns * 6 * 4) {
+            PyBuffer_Release(&tv);
+            PyBuffer_Release(&sv);
+            PyBuffer_Release(&bv);
+            return PyErr_Format(PyExc_ValueError, "sphere_boxes must hold m*6 float32 values");
+        }
     }
     /* parallelograms: the triangle tree gets the unpaired triangles, then one ref per pair */
     Py_buffer pv = {0};
@@ -899,6 +921,7 @@ static PyObject *py_build(PyObject *self, PyObject *args, PyObject *kw) {
             PyBuffer_Release(&tv);
             PyBuffer_Release(&sv);
             PyBuffer_Release(&pv);
+            if (have_boxes) PyBuffer_Release(&bv);
             return PyErr_Format(PyExc_ValueError, "%s", err);
         }
     }
@@ -914,6 +937,7 @@ static PyObject *py_build(PyObject *self, PyObject *args, PyObject *kw) {
     Collapse C = {0};
     C.tris = (const float *)tv.buf;
     C.sph = (const float *)sv.buf;
+    C.sph_box = have_boxes ? (const float *)bv.buf : NULL;
     C.pairs = have_pairs ? (const int32_t *)pv.buf : NULL;
     C.prim_of = prim_of;
     C.B = &B;
@@ -956,6 +980,7 @@ static PyObject *py_build(PyObject *self, PyObject *args, PyObject *kw) {
     PyBuffer_Release(&tv);
     PyBuffer_Release(&sv);
     if (have_pairs) PyBuffer_Release(&pv);
+    if (have_boxes) PyBuffer_Release(&bv);
     if (rc != 0) {
         free(nodes.p);
         free(prims.p);
@@ -988,7 +1013,7 @@ static PyObject *py_build(PyObject *self, PyObject *args, PyObject *kw) {
 
 static PyMethodDef methods[] = {
     {"build", (PyCFunction)(void (*)(void))py_build, METH_VARARGS | METH_KEYWORDS,
-     "build(triangles, spheres, packet_width=8, max_leaf=8, bins=16, max_depth=38, packet_cost=1.0, pairs=None, small_tree=0, threads=1) -> dict"},
+     "build(triangles, spheres, packet_width=8, max_leaf=8, bins=16, max_depth=38, packet_cost=1.0, pairs=None, small_tree=0, threads=1, sphere_boxes=None) -> dict"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -15,5 +15,6 @@ def build(
     pairs: np.ndarray | None = None,
     small_tree: int = 0,
     threads: int = 1,
+    sphere_boxes: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """``nodes`` and ``prims`` (bytearray of float32), ``root`` and the build's counters (int)."""

@@ -1,0 +1,89 @@
+// Ray–ellipsoid intersection: a sphere under a non-uniform (affine) transform.
+//
+// The ellipsoid is x = c + A u with |u| = 1 (A: the shape's 3x3 transform times the
+// radius). In object space the ray is o' = A^-1 (o - c), d' = A^-1 d; it meets the
+// unit sphere |o' + t d'|^2 = 1 at the same t as the world ray meets the ellipsoid
+// (an affine map keeps the ray parameter), so the sphere's robust quadratic
+// (geometry/sphere_intersector.cl, with centre 0 and radius 1) solves it. The world
+// normal is the inverse transpose applied to the object normal: n = A^-T u
+// (the gradient of |A^-1 (x - c)|^2), returned octahedral-encoded in the hit's
+// (u, v), which spheres leave unused (scene/scene_data.cl decodes it).
+//
+// The record (ELL_* words, kernels/layout/bvh.py) is reached from a sphere lane
+// marked radius < 0, whose tolbase row holds the record's offset from the packet.
+// Uniform spheres pay one test per packet for it (sph_packet_closest / _any).
+#ifndef GEOMETRY_ELLIPSOID_INTERSECTOR_CL
+#define GEOMETRY_ELLIPSOID_INTERSECTOR_CL
+
+// ELLIPSOID_TEST_DEFINE(P, RT, ABS, SQRT, MIN) defines P##_hit(record, ray, &nu, &nv): the
+// hit distance (> 0 where the ray hits; -1 where not) and the octahedral world normal.
+// RT is the rays' type (float for one ray, lf for a packet of rays), ABS, SQRT, MIN its
+// absolute value, square root of the non-negative part and minimum.
+#define ELLIPSOID_TEST_DEFINE(P, RT, ABS, SQRT, MIN)                                                           \
+inline RT P##_hit(__global const float* restrict e, RT ox, RT oy, RT oz, RT dx, RT dy, RT dz, RT* nu, RT* nv) { \
+    const float m00 = e[ELL_M00_ROW], m01 = e[ELL_M01_ROW], m02 = e[ELL_M02_ROW];                              \
+    const float m10 = e[ELL_M10_ROW], m11 = e[ELL_M11_ROW], m12 = e[ELL_M12_ROW];                              \
+    const float m20 = e[ELL_M20_ROW], m21 = e[ELL_M21_ROW], m22 = e[ELL_M22_ROW];                              \
+    const RT px = ox - e[ELL_C_X_ROW], py = oy - e[ELL_C_Y_ROW], pz = oz - e[ELL_C_Z_ROW];                      \
+    const RT fx = m00 * px + m01 * py + m02 * pz, fy = m10 * px + m11 * py + m12 * pz;                         \
+    const RT fz = m20 * px + m21 * py + m22 * pz;                                                              \
+    const RT gx = m00 * dx + m01 * dy + m02 * dz, gy = m10 * dx + m11 * dy + m12 * dz;                         \
+    const RT gz = m20 * dx + m21 * dy + m22 * dz;                                                              \
+    const RT a = gx * gx + gy * gy + gz * gz;                                                                  \
+    const RT inva = a > 0.0f ? 1.0f / a : (RT)(0.0f);                                                          \
+    const RT b = fx * gx + fy * gy + fz * gz;                                                                  \
+    const RT kk = b * inva;                                                                                    \
+    const RT lx = fx - kk * gx, ly = fy - kk * gy, lz = fz - kk * gz;                                          \
+    const RT disc = a * (1.0f - (lx * lx + ly * ly + lz * lz));                                                \
+    const RT ff = fx * fx + fy * fy + fz * fz;                                                                 \
+    const RT c0 = ff - 1.0f;                                                                                   \
+    const RT tol = SPH_TOL * (ff + e[ELL_TOLBASE_ROW]);                                                        \
+    const RT sq = SQRT(disc);                                                                                  \
+    const RT qq = b < 0.0f ? sq - b : -(b + sq);                                                               \
+    const RT t0 = c0 / (qq == 0.0f ? (RT)(1.0f) : qq);                                                         \
+    const RT t1 = qq * inva;                                                                                   \
+    RT t = c0 > tol ? MIN(t0, t1) : (b < 0.0f ? t1 : (c0 < -tol ? t0 : (RT)(-1.0f)));                          \
+    t = (disc >= 0.0f) & (a > 0.0f) ? t : (RT)(-1.0f);                                                         \
+    /* the object point u = f + t g, its world normal A^-T u, octahedral */                                    \
+    const RT ux = fx + t * gx, uy = fy + t * gy, uz = fz + t * gz;                                             \
+    const RT wx = m00 * ux + m10 * uy + m20 * uz, wy = m01 * ux + m11 * uy + m21 * uz;                         \
+    const RT wz = m02 * ux + m12 * uy + m22 * uz;                                                              \
+    const RT l1 = ABS(wx) + ABS(wy) + ABS(wz);                                                                 \
+    const RT il = l1 > 0.0f ? 1.0f / l1 : (RT)(0.0f);                                                          \
+    const RT ex = wx * il, ey = wy * il;                                                                       \
+    const RT sx = ex >= 0.0f ? (RT)(1.0f) : (RT)(-1.0f), sy = ey >= 0.0f ? (RT)(1.0f) : (RT)(-1.0f);           \
+    *nu = wz >= 0.0f ? ex : (1.0f - ABS(ey)) * sx;                                                             \
+    *nv = wz >= 0.0f ? ey : (1.0f - ABS(ex)) * sy;                                                             \
+    return t;                                                                                                  \
+}
+
+#define ELL_FABS(x) __builtin_fabsf(x)
+#define ELL_SQRT(x) __builtin_sqrtf((x) > 0.0f ? (x) : 0.0f)
+#define ELL_MIN(a, b) ((a) < (b) ? (a) : (b))
+ELLIPSOID_TEST_DEFINE(ell_ray, float, ELL_FABS, ELL_SQRT, ELL_MIN)
+
+// The record of lane `lane` of sphere packet pk (an ellipsoid lane: radius < 0).
+#define ELL_RECORD(pk, lane) ((pk) + as_int((pk)[SPH_TOLBASE_ROW * GEOM_PACKET_W + (lane)]))
+
+// The ellipsoid lanes of sphere packet pk against one ray: the closest hit with t < *t
+// (updates *t, *prim and the octahedral normal *u, *v), or, any != 0, whether one is hit.
+inline bool ell_packet_hit(__global const float* restrict pk, float3 o, float3 d, float* t, int* prim, float* u, float* v,
+                           const int any) {
+    bool found = false;
+    for (int lane = 0; lane < GEOM_PACKET_W; ++lane) {
+        if (!(pk[SPH_RADIUS_ROW * GEOM_PACKET_W + lane] < 0.0f)) continue;
+        float nu, nv;
+        const float th = ell_ray_hit(ELL_RECORD(pk, lane), o.x, o.y, o.z, d.x, d.y, d.z, &nu, &nv);
+        if (th > 0.0f && th < *t) {
+            found = true;
+            if (any) return true;
+            *t = th;
+            *u = nu;
+            *v = nv;
+            *prim = -as_int(pk[SPH_ID_ROW * GEOM_PACKET_W + lane]) - 1;
+        }
+    }
+    return found;
+}
+
+#endif

@@ -1,0 +1,109 @@
+"""Ellipsoids in the sphere tree of the BVH (kernels/layout/bvh.py: ELLIPSOID).
+
+An ellipsoid is a sphere of the scene whose transform scales unevenly:
+x = c + A u, |u| = 1, A the 3x3 part of the shape's matrix times the radius. It
+is built into the sphere tree like any sphere, over its exact box, and its lanes
+in the leaf packets are then marked (radius < 0, NaN centre, the offset of its
+record in the tolbase row) so that kernels/geometry/ellipsoid_intersector.cl
+intersects it in object space; the records follow the tree's packets in prims.
+
+The exact axis-aligned box of c + A·(unit sphere): along axis i, the support
+of the sphere in the direction A^T e_i is |A^T e_i| = sqrt(sum_j A_ij^2), so
+the box is c ± (the row norms of A), rounded outward to float32.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from kernels.layout import bvh as layout
+
+REC_WORDS = len(layout.ELLIPSOID.rows)
+_ROW = {name: i for i, name in enumerate(layout.ELLIPSOID.rows)}
+
+
+@dataclass
+class Ellipsoids:
+    """Which spheres are ellipsoids (``index`` into the sphere array) and their maps:
+    ``centre`` (k, 3) and ``matrix`` (k, 3, 3) with x = centre + matrix @ u, |u| = 1."""
+
+    index: np.ndarray
+    centre: np.ndarray
+    matrix: np.ndarray
+
+    @classmethod
+    def none(cls) -> Ellipsoids:
+        return cls(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3, 3)))
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def half_extents(self) -> np.ndarray:
+        """(k, 3): the box's half size along x, y, z, sqrt(sum_j A_ij^2)."""
+        return np.sqrt((np.asarray(self.matrix, np.float64) ** 2).sum(axis=2))
+
+    def boxes(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi), each (k, 3) float32, rounded outward so that they hold the float ellipsoid."""
+        c, e = np.asarray(self.centre, np.float64), self.half_extents()
+        lo = (c - e * (1 + 1e-6)).astype(np.float32)
+        hi = (c + e * (1 + 1e-6)).astype(np.float32)
+        return np.nextafter(lo, np.float32(-np.inf)), np.nextafter(hi, np.float32(np.inf))
+
+    def records(self) -> np.ndarray:
+        """(k, REC_WORDS) float32: centre, A^-1 row-major, tolerance base (the unit sphere's
+        r (r + |c|) in object units: 1 + |c|_inf ||A^-1||, for the rounding of o - c)."""
+        rec = np.zeros((len(self), REC_WORDS), np.float32)
+        if not len(self):
+            return rec
+        inv = np.linalg.inv(np.asarray(self.matrix, np.float64))
+        rec[:, _ROW["c_x"] : _ROW["c_x"] + 3] = self.centre
+        rec[:, _ROW["m00"] : _ROW["m00"] + 9] = inv.reshape(-1, 9)
+        norm = np.linalg.norm(inv, ord=2, axis=(1, 2))
+        rec[:, _ROW["tolbase"]] = 1.0 + np.abs(np.asarray(self.centre, np.float64)).max(axis=1) * norm
+        return rec
+
+
+def sphere_boxes(spheres: np.ndarray, ellipsoids: Ellipsoids) -> np.ndarray:
+    """(m, 6) float32 boxes (lo, hi) of all spheres for the builder: centre ± r, rounded
+    outward as the builder rounds a sphere's, and the ellipsoids' exact boxes."""
+    s = np.asarray(spheres, np.float32).reshape(-1, 4)
+    r = np.abs(s[:, 3:4])
+    boxes = np.concatenate([np.nextafter(s[:, :3] - r, np.float32(-np.inf)), np.nextafter(s[:, :3] + r, np.float32(np.inf))], axis=1)
+    lo, hi = ellipsoids.boxes()
+    boxes[ellipsoids.index, :3], boxes[ellipsoids.index, 3:] = lo, hi
+    return np.ascontiguousarray(boxes, np.float32)
+
+
+def mark_ellipsoid_lanes(nodes: np.ndarray, prims: np.ndarray, root: int, packet_width: int, ellipsoids: Ellipsoids) -> np.ndarray:
+    """prims with the ellipsoids' lanes of every sphere leaf marked and their records appended."""
+    from .build import EMPTY_REF, LEAF_SPH, ROW_SPH_C, ROW_SPH_ID, ROW_SPH_RADIUS, ROW_SPH_TOLBASE, SPH_ROWS, decode_leaf
+
+    if not len(ellipsoids):
+        return prims
+    out = np.concatenate([np.asarray(prims, np.float32), ellipsoids.records().ravel()])
+    first_record = len(prims)
+    slot = np.full(int(ellipsoids.index.max()) + 1, -1, np.int64)
+    slot[ellipsoids.index] = np.arange(len(ellipsoids))
+    refs = np.asarray(nodes, np.float32).view(np.int32).reshape(-1, layout.NODE.words)[:, layout.NODE.word("child") :][:, : layout.WIDE]
+    refs = np.append(refs.ravel(), np.int32(root))
+    code = ~refs & 0x7FFFFFFF
+    leaves = refs[(refs < 0) & (refs != EMPTY_REF) & ((code >> layout.CONSTANTS["LEAF_KIND_SHIFT"]) == LEAF_SPH)]
+    W = packet_width
+    for ref in np.unique(leaves):
+        _, packets, offset = decode_leaf(int(ref))
+        offset *= W  # decode_leaf counts in packet_width floats
+        for p in range(packets):
+            base = offset + p * SPH_ROWS * W
+            ids = out[base + ROW_SPH_ID * W : base + (ROW_SPH_ID + 1) * W].view(np.int32)
+            k = np.where(ids < len(slot), slot[np.minimum(ids, len(slot) - 1)], -1)
+            lanes = np.nonzero(k >= 0)[0]
+            if not len(lanes):
+                continue
+            for a in range(3):
+                out[base + (ROW_SPH_C + a) * W + lanes] = np.nan  # the sphere test never hits it
+            out[base + ROW_SPH_RADIUS * W + lanes] = -1.0
+            delta = (first_record + REC_WORDS * k[lanes] - base).astype(np.int32)
+            out[base + ROW_SPH_TOLBASE * W + lanes] = delta.view(np.float32)
+    return out
