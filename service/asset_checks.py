@@ -2,9 +2,10 @@
 
 The scene contract cannot know whether an asset hash names a file that parses,
 so the API reads every asset a job names before the job is accepted, with the
-same loaders a worker uses (`service.scene.meshfile`, `volumefile`,
+same loaders a worker uses (`service.scene.meshfile`, `terrainfile`, `volumefile`,
 `texturefile`) and their bounds: a mesh must parse, hold triangles and keep its
-vertices within ``max_coordinate``; a grid must decode to its stated size
+vertices within ``max_coordinate``; a terrain's points file must hold few enough
+points (counted before anything is parsed) of finite values; a grid must decode to its stated size
 (compressed data inflated no further) and hold finite values, and never name
 another file; an image must decode completely (a truncated PNG or JPEG is
 refused) within ``max_texture_texels``. So nothing a worker would fail on
@@ -27,7 +28,8 @@ from functools import partial
 from .scene import Scene
 from .scene.limits import Limits
 from .scene.meshfile import MeshFileError, load_mesh
-from .scene.shapes import Mesh
+from .scene.shapes import Mesh, Terrain
+from .scene.terrainfile import TerrainFileError, load_points, terrain_triangles
 from .scene.texturefile import texture_problem
 from .scene.textures import ImageTexture
 from .scene.volume import Volume
@@ -56,7 +58,8 @@ class AssetChecks:
         """What the scene contract cannot know: the assets it names exist here, may be used by the
         submitter (``may_use(sha256)``; None: any), and read as a worker reads them."""
         errors = [
-            f"shapes[{i}].file: a farm scene names meshes by asset sha256; upload the file (clfarm submit does) and set asset"
+            f"shapes[{i}].file: a farm scene names meshes and terrain points by asset sha256; upload the file (clfarm submit does) "
+            "and set asset"
             for i, _ in scene.file_refs()
         ]
         if scene.volume_file_ref() is not None:
@@ -75,6 +78,10 @@ class AssetChecks:
                 fact = self._fact(
                     f"shapes[{i}].asset", shape.asset, ("mesh", mesh_format), errors, partial(self._mesh, fmt=mesh_format), may_use
                 )
+                triangles += fact.count if fact else 0
+            if isinstance(shape, Terrain) and shape.asset:
+                fmt = shape.format or "csv"
+                fact = self._fact(f"shapes[{i}].asset", shape.asset, ("terrain", fmt), errors, partial(self._terrain, fmt=fmt), may_use)
                 triangles += fact.count if fact else 0
         vol = scene.volume
         if vol is not None and vol.asset:
@@ -139,6 +146,13 @@ class AssetChecks:
         except MeshFileError as e:
             return Fact(problem=str(e))
         return Fact(count=int(mesh.faces.shape[0]))
+
+    def _terrain(self, sha: str, fmt: str) -> Fact:
+        try:
+            points = load_points(self._bytes(sha), fmt, self.limits.max_triangles, self.limits.max_coordinate)
+        except TerrainFileError as e:
+            return Fact(problem=str(e))
+        return Fact(count=terrain_triangles(len(points)))
 
     def _grid(self, sha: str, volume: Volume) -> Fact:
         return Fact(problem=grid_problem(self._bytes(sha), volume, self.limits.max_volume_voxels))

@@ -123,12 +123,13 @@ def _fail_on_errors(fn):
         except FileNotFoundError as e:
             console.print(f"[red]{e}[/]")
             raise typer.Exit(EXIT_BAD_INPUT) from None
-        except ValueError as e:  # a file the scene names does not parse (mesh, texture, volume grid)
+        except ValueError as e:  # a file the scene names does not parse (mesh, terrain points, texture, volume grid)
             from .scene.meshfile import MeshFileError
+            from .scene.terrainfile import TerrainFileError
             from .scene.texturefile import TextureFileError
             from .scene.volumefile import VolumeFileError
 
-            if not isinstance(e, (MeshFileError, TextureFileError, VolumeFileError)):
+            if not isinstance(e, (MeshFileError, TextureFileError, VolumeFileError, TerrainFileError)):
                 raise
             console.print(f"[red]a file the scene names cannot be used:[/] {e}", highlight=False)
             raise typer.Exit(EXIT_BAD_INPUT) from None

@@ -27,7 +27,7 @@ from .backoff import exponential
 from .jobs import TERMINAL_STATES
 from .scene import validate_scene
 from .scene.limits import Limits
-from .scene.shapes import Mesh
+from .scene.shapes import Mesh, Terrain
 
 _TERMINAL = frozenset(state.value for state in TERMINAL_STATES)
 
@@ -302,9 +302,9 @@ def prepare_scene(data: dict, base_dir: Path, client: FarmClient, limits: Limits
         shape = data["shapes"][i]
         shape.pop("file", None)
         shape["asset"] = client.upload_asset(blob)
-        mesh = scene.shapes[i]
-        assert isinstance(mesh, Mesh), "file_refs names meshes only"
-        shape["format"] = mesh.format
+        named = scene.shapes[i]
+        assert isinstance(named, (Mesh, Terrain)), "file_refs names meshes and terrains only"
+        shape["format"] = named.format
     formats = {w: getattr(t, "format", None) for w, _, t in scene.textures()}  # image textures have one
     formats.update({w: x.format for w, _, x in scene.environment_images()})
     for where, keys, name in scene.texture_file_refs():

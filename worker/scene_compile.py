@@ -38,7 +38,8 @@ from service.scene.materials import (
     TwoSided,
 )
 from service.scene.meshfile import load_mesh
-from service.scene.shapes import Box, Mesh, Quad, Rectangle, Sphere
+from service.scene.shapes import Box, Mesh, Quad, Rectangle, Sphere, Terrain
+from service.scene.terrainfile import load_points
 from service.scene.transforms import transform_normals, transform_points
 
 from .assets import AssetSource
@@ -46,6 +47,7 @@ from .bvh.ellipsoids import Ellipsoids
 from .fresnel_diffuse import diffuse_fresnel_reflectance
 from .geometry import find_parallelograms
 from .tessellation import needs_tessellation, tessellate_shape
+from .tessellation.terrain import tessellate_terrain
 from .texture_atlas import TextureAtlas
 
 # The device codes and records (kernels/layout/): the contract names types, the worker codes them.
@@ -309,6 +311,14 @@ def luminance(rgb) -> float:
 
 def _shape_triangles(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
     """(n, 3, 3) object-space triangles, optional (n, 3, 3) vertex normals, (n, 3, 2) vertex (u, v)."""
+    if isinstance(shape, Terrain) and shape.points is None:  # a CSV or .npy of the points, checked as the API checks it
+        from service.settings import get_settings
+
+        limits = get_settings().limits
+        assert shape.format is not None  # the contract fills it in from the file's suffix
+        points = load_points(assets.source_bytes(shape.file, shape.asset), shape.format, limits.max_triangles, limits.max_coordinate)
+        tv, tf, tn, tuv = tessellate_terrain(points)
+        return tv[tf], tn[tf], tuv[tf]
     if needs_tessellation(shape):  # smooth shapes, terrains, quads and subdivision: worker/tessellation
         tv, tf, tn, tuv = tessellate_shape(shape, scene)
         return tv[tf], tn[tf], tuv[tf]

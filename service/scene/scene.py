@@ -24,7 +24,7 @@ from .json_limits import count_problems, depth_message, json_depth_problem
 from .lights import DirectionalLight, EnvironmentLight, Light, PointLight, SpotLight
 from .limits import DEFAULT_LIMITS, Limits, limits_of
 from .materials import NEW_TYPES, Diffuse, Material
-from .shapes import TESSELLATED, Mesh, Shape, Sphere, View
+from .shapes import TESSELLATED, Mesh, Shape, Sphere, Terrain, View
 from .textures import ImageTexture, Texture
 from .timeline import check_animation
 from .types import ContractModel
@@ -170,8 +170,8 @@ class Scene(ContractModel):
         return [(f"lights[{i}]", ("lights", i), x) for i, x in enumerate(self.lights) if isinstance(x, EnvironmentLight) and x.has_image]
 
     def asset_refs(self) -> list[tuple[str, str]]:
-        """(path in the scene, sha256) of every asset the scene references (meshes, the volume, textures)."""
-        refs = [(f"shapes[{i}].asset", s.asset) for i, s in enumerate(self.shapes) if isinstance(s, Mesh) and s.asset]
+        """(path in the scene, sha256) of every asset the scene references (meshes, terrain points, the volume, textures)."""
+        refs = [(f"shapes[{i}].asset", s.asset) for i, s in enumerate(self.shapes) if isinstance(s, (Mesh, Terrain)) and s.asset]
         if self.volume is not None and self.volume.asset:
             refs.append(("volume.asset", self.volume.asset))
         refs += [(f"{where}.asset", t.asset) for where, _, t in self.textures() if isinstance(t, ImageTexture) and t.asset]
@@ -198,8 +198,9 @@ class Scene(ContractModel):
         return out + [(w, k, x.file) for w, k, x in self.environment_images() if x.file]
 
     def file_refs(self) -> list[tuple[int, str]]:
-        """(shape index, path) of every mesh the scene names by file (the volume's: `volume_file_ref`)."""
-        return [(i, s.file) for i, s in enumerate(self.shapes) if isinstance(s, Mesh) and s.file]
+        """(shape index, path) of every mesh and terrain's points the scene names by file (the volume's:
+        `volume_file_ref`)."""
+        return [(i, s.file) for i, s in enumerate(self.shapes) if isinstance(s, (Mesh, Terrain)) and s.file]
 
     def volume_file_ref(self) -> str | None:
         """The path of the volume's grid file, if the volume names one."""

@@ -436,12 +436,24 @@ class Curve(SmoothShape):
 
 class Terrain(ShapeBase):
     type: Literal["terrain"] = Field(default="terrain", description="`terrain`: a heightfield over scattered points, by Delaunay")
-    points: list[Vec3] = Field(
-        min_length=3, description="survey points (x, y, h): the vertex (x, h, y) of a y-up scene, triangulated over (x, y)"
+    points: list[Vec3] | None = Field(
+        default=None,
+        min_length=3,
+        description="inline survey points (x, y, h): the vertex (x, h, y) of a y-up scene, triangulated over (x, y)",
     )
+    file: str | None = Field(
+        default=None, max_length=4096, description="a CSV (x,y,h per line) or .npy ((n, 3) array) of the points, relative to the scene file"
+    )
+    asset: Sha256 | None = Field(default=None, description="sha256 of an uploaded CSV or .npy of the points")
+    format: Literal["csv", "npy"] | None = Field(default=None, description="format of `file` or `asset`")
 
     @model_validator(mode="after")
     def _check(self, info: ValidationInfo) -> Terrain:
+        if sum(x is not None for x in (self.points, self.file, self.asset)) != 1:
+            raise ValueError("give exactly one of points, file or asset")
+        self.format = external_format(self.file, self.asset, self.format, ("csv", "npy"))  # type: ignore[assignment]
+        if self.points is None:
+            return self  # read and checked (count first) by service.scene.terrainfile
         limit = limits_of(info).max_inline_vertices
         if len(self.points) > limit:
             raise ValueError(f"points: {len(self.points)} exceed the limit max_inline_vertices={limit}")
@@ -452,7 +464,10 @@ class Terrain(ShapeBase):
         return self
 
     def triangle_count(self, view: View | None = None) -> int:
-        """At most 2n − 5 (n points; exactly 2n − 2 − h with h on the hull, in general position)."""
+        """At most 2n − 5 (n points; exactly 2n − 2 − h with h on the hull, in general position); 0 for a
+        file or asset, counted once read (service.scene.terrainfile)."""
+        if self.points is None:
+            return 0
         return max(1, 2 * len(self.points) - 5)
 
 
