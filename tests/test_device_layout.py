@@ -246,7 +246,12 @@ def _record_scene():
                 {"type": "sphere", "center": [4, 0, 0], "radius": 0.2, "material": {"type": "thin_dielectric", "ior": 1.6}},
                 {"type": "sphere", "center": [5, 0, 0], "radius": 0.2, "material": {"type": "rough_plastic", "diffuse_reflectance": 0.3}},
                 {"type": "sphere", "center": [6, 0, 0], "radius": 0.2, "material": {"type": "gltf_pbr", "metallic": 0.3, "roughness": 0.6}},
-                {"type": "sphere", "center": [7, 0, 0], "radius": 0.2, "material": {"type": "phong", "ks": 0.3, "ambient": [0.1, 0.2, 0.3]}},
+                {
+                    "type": "sphere",
+                    "center": [7, 0, 0],
+                    "radius": 0.2,
+                    "material": {"type": "phong", "ks": 0.3, "ambient": [0.1, 0.2, 0.3]},
+                },
             ],
             lights=[
                 {"type": "point", "position": [1, 1, 2], "intensity": 2.0},

@@ -70,8 +70,12 @@ def test_reciprocity(device, program):
     rng = np.random.default_rng(5)
     m = Phong(kd=(0.3, 0.2, 0.1), ks=(0.6, 0.7, 0.8), exponent=12.0)
     a, b = _unit(rng, 400), _unit(rng, 400)
-    fab = np.stack([evaluate(device, program, m, np.array([*x, 0.0], np.float32), y[None])[0][0] for x, y in zip(a[:40], b[:40])])
-    fba = np.stack([evaluate(device, program, m, np.array([*y, 0.0], np.float32), x[None])[0][0] for x, y in zip(a[:40], b[:40])])
+    fab = np.stack(
+        [evaluate(device, program, m, np.array([*x, 0.0], np.float32), y[None])[0][0] for x, y in zip(a[:40], b[:40], strict=False)]
+    )
+    fba = np.stack(
+        [evaluate(device, program, m, np.array([*y, 0.0], np.float32), x[None])[0][0] for x, y in zip(a[:40], b[:40], strict=False)]
+    )
     # eval returns f·cos θi: divide the cosines out
     np.testing.assert_allclose(fab / b[:40, 2:3], fba / a[:40, 2:3], rtol=1e-4, atol=1e-6)
     assert fab.max() > 0.5  # not trivially zero: some pairs sit near the lobe
@@ -117,7 +121,10 @@ def test_render_against_numeric_reference():
     assert rel.mean() < 0.004 and rel.max() < 0.02, f"16x16 blocks: mean {rel.mean():.4f}, worst {rel.max():.4f}"
     # the ambient is really there: without it the centre is darker by exactly the ambient colour
     centre = slice(28, 36)
-    assert np.all(ours[centre, centre].mean(axis=(0, 1))[:2] > (ref - covered * np.array(PHONG["ambient"]))[centre, centre].mean(axis=(0, 1))[:2] + 0.03)
+    assert np.all(
+        ours[centre, centre].mean(axis=(0, 1))[:2]
+        > (ref - covered * np.array(PHONG["ambient"]))[centre, centre].mean(axis=(0, 1))[:2] + 0.03
+    )
 
 
 def _errors(d) -> list[str]:

@@ -382,7 +382,8 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
     tri_chunks, nrm_chunks, uv_chunks, info_chunks, owner_chunks = [], [], [], [], []
     pair_chunks: list[np.ndarray] = []  # candidate parallelograms: each quad's two triangles
     n_tris = 0
-    spheres, sphere_info = [], []
+    spheres: list[tuple[float, ...]] = []
+    sphere_info: list[tuple[int, int, int, int]] = []
     ell_index: list[int] = []
     ell_centre: list[np.ndarray] = []
     ell_matrix: list[np.ndarray] = []
@@ -488,7 +489,9 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
         camera=camera_vectors(scene),
         shape_of_triangle=owner,
         parallelograms=pairs,
-        ellipsoids=Ellipsoids(np.asarray(ell_index, np.int64), np.asarray(ell_centre).reshape(-1, 3), np.asarray(ell_matrix).reshape(-1, 3, 3)),
+        ellipsoids=Ellipsoids(
+            np.asarray(ell_index, np.int64), np.asarray(ell_centre).reshape(-1, 3), np.asarray(ell_matrix).reshape(-1, 3, 3)
+        ),
     )
 
 
