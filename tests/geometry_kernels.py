@@ -56,9 +56,9 @@ __kernel void sph_pairs(__global const float* restrict packets, int n_prim,
     __global const float* pk = packets + (size_t)j * SPH_ROWS * GEOM_PACKET_W;
     float t = tmax, u = 0.0f, v = 0.0f;
     int prim = 0;
-    const bool hit = sph_packet_closest(pk, o, d, a, 1.0f / a, &t, &prim, &u, &v);
+    const bool hit = sph_packet_closest(pk, o, d, a, 1.0f / a, 0.0f, &t, &prim, &u, &v);
     out[gid] = hit ? (float4)(t, 0.0f, 0.0f, as_float(prim)) : (float4)(-1.0f, 0.0f, 0.0f, as_float(0));
-    any_out[gid] = sph_packet_any(pk, o, d, a, 1.0f / a, tmax) ? 1 : 0;
+    any_out[gid] = sph_packet_any(pk, o, d, a, 1.0f / a, 0.0f, tmax) ? 1 : 0;
 }
 """
 

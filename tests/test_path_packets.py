@@ -67,7 +67,7 @@ __kernel void packet_closest_k(GEOMETRY_PARAMS, int mode, __global const float4*
     load_rays(org, dir, n, base, mask, &o, &d, &tmax, &active);
     li_lanes H, P;
     lf_lanes T, U, V;
-    H.v = packet_closest(&g, mode, o, d, tmax, active, &t, &u, &v, &prim);
+    H.v = packet_closest(&g, mode, o, d, tmax, LF(0.0f), active, &t, &u, &v, &prim);
     T.v = t; U.v = u; V.v = v; P.v = prim;
     for (int l = 0; l < LANES; ++l)
         if (base + l < n)
@@ -85,7 +85,7 @@ __kernel void packet_occluded_k(GEOMETRY_PARAMS, int mode, __global const float4
     li active;
     load_rays(org, dir, n, base, mask, &o, &d, &tmax, &active);
     li_lanes H;
-    H.v = packet_occluded(&g, mode, o, d, tmax, active);
+    H.v = packet_occluded(&g, mode, o, d, tmax, LF(0.0f), active);
     for (int l = 0; l < LANES; ++l)
         if (base + l < n) out[base + l] = H.a[l] ? 1 : 0;
 }

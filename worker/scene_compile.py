@@ -43,7 +43,8 @@ from service.scene.terrainfile import load_points
 from service.scene.transforms import transform_normals, transform_points
 
 from .assets import AssetSource
-from .bvh.ellipsoids import Ellipsoids
+from .bvh.ellipsoids import Ellipsoids, MovingSpheres
+from .motion_blur import moving_spheres
 from .fresnel_diffuse import diffuse_fresnel_reflectance
 from .geometry import find_parallelograms
 from .tessellation import needs_tessellation, tessellate_shape
@@ -110,6 +111,8 @@ class CompiledScene:
     # the spheres that are ellipsoids (a non-uniform transform) and their maps x = c + A u:
     # GeometryBuffers.build's `ellipsoids` (worker/bvh/ellipsoids.py)
     ellipsoids: Ellipsoids = field(default_factory=Ellipsoids.none)
+    # the spheres that move while the shutter is open (worker/motion_blur.py): GeometryBuffers.build's `moving_spheres`
+    moving_spheres: MovingSpheres = field(default_factory=MovingSpheres.none)
 
     @property
     def n_lights(self) -> int:
@@ -453,6 +456,9 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
     if emissions:
         emissions_a[:, :3] = emissions
 
+    moving = moving_spheres(scene)
+    if len(moving):  # their normals come with the hit (at the ray's time), as an ellipsoid's
+        sphere_info_a[moving.index, 3] |= PRIM_FLAG_ELLIPSOID
     envmap = environment_image(scene, assets, max_texture_texels)
     lights, power = _lights(scene, triangles, tri_info, spheres_a, sphere_info_a, emissions_a, envmap)
     env = -1
@@ -489,6 +495,7 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
         camera=camera_vectors(scene),
         shape_of_triangle=owner,
         parallelograms=pairs,
+        moving_spheres=moving,
         ellipsoids=Ellipsoids(
             np.asarray(ell_index, np.int64), np.asarray(ell_centre).reshape(-1, 3), np.asarray(ell_matrix).reshape(-1, 3, 3)
         ),

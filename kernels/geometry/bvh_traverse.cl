@@ -46,6 +46,7 @@ typedef struct {
     int nx, ny, nz;       // row offsets of the near planes in a node (far = near ^ 8)
     float dsc;            // |d|_1, triangle tolerance scale
     float a, inva;        // d.d and 1 / d.d, spheres
+    float time;           // the sample's time over the shutter, [0, 1): moving spheres (ellipsoid_intersector.cl)
 } BvhRay;
 
 inline float bvh_safe_inv(float x) {
@@ -65,6 +66,7 @@ inline BvhRay bvh_ray(float3 o, float3 d) {
     r.dsc = __builtin_fabsf(d.x) + __builtin_fabsf(d.y) + __builtin_fabsf(d.z);
     r.a = d.x * d.x + d.y * d.y + d.z * d.z;
     r.inva = r.a > 0.0f ? 1.0f / r.a : 0.0f;
+    r.time = 0.0f;
     return r;
 }
 
@@ -143,15 +145,16 @@ inline __attribute__((always_inline)) bool bvh_leaf_any_hit(__global const float
             if (par_packet_any(pk, R->o, R->d, R->dsc, tmax)) return true;
     } else {
         for (int i = 0; i < npk; ++i, pk += SPH_ROWS * GEOM_PACKET_W)
-            if (sph_packet_any(pk, R->o, R->d, R->a, R->inva, tmax)) return true;
+            if (sph_packet_any(pk, R->o, R->d, R->a, R->inva, R->time, tmax)) return true;
     }
     return false;
 }
 
 inline bool bvh_trace(__global const float* restrict nodes, __global const float* restrict prims, int root,
-                      float3 o, float3 d, float tmax, Hit* hit, const int any) {
+                      float3 o, float3 d, float tmax, float time, Hit* hit, const int any) {
     if (root == BVH_EMPTY_REF || !(tmax > 0.0f)) return false;
-    const BvhRay R = bvh_ray(o, d);
+    BvhRay R = bvh_ray(o, d);
+    R.time = time;
     if (!(R.a > 0.0f)) return false;
     float tcur = tmax, hu = 0.0f, hv = 0.0f;
     int prim = 0;
@@ -240,7 +243,7 @@ inline bool bvh_trace(__global const float* restrict nodes, __global const float
                 }
             } else {
                 for (int i = 0; i < npk; ++i, pk += SPH_ROWS * GEOM_PACKET_W)
-                    found |= sph_packet_closest(pk, R.o, R.d, R.a, R.inva, &tcur, &prim, &hu, &hv);
+                    found |= sph_packet_closest(pk, R.o, R.d, R.a, R.inva, R.time, &tcur, &prim, &hu, &hv);
             }
         }
         if (pop) {
@@ -273,14 +276,21 @@ inline bool bvh_trace(__global const float* restrict nodes, __global const float
 
 inline bool bvh_closest(__global const float* restrict nodes, __global const float* restrict prims, int root,
                         float3 o, float3 d, float tmax, Hit* hit) {
-    return bvh_trace(nodes, prims, root, o, d, tmax, hit, 0);
+    return bvh_trace(nodes, prims, root, o, d, tmax, 0.0f, hit, 0);
 }
 
-// Any hit with 0 < t < tmax (shadow rays): children in slot order.
-inline bool bvh_occluded(__global const float* restrict nodes, __global const float* restrict prims, int root,
-                         float3 o, float3 d, float tmax) {
+// bvh_closest at a time over the shutter (moving spheres: geometry/ellipsoid_intersector.cl).
+inline bool bvh_closest_at(__global const float* restrict nodes, __global const float* restrict prims, int root,
+                           float3 o, float3 d, float tmax, float time, Hit* hit) {
+    return bvh_trace(nodes, prims, root, o, d, tmax, time, hit, 0);
+}
+
+// Any hit with 0 < t < tmax (shadow rays) at a time over the shutter: children in slot order.
+inline bool bvh_occluded_at(__global const float* restrict nodes, __global const float* restrict prims, int root,
+                            float3 o, float3 d, float tmax, float time) {
     if (root == BVH_EMPTY_REF || !(tmax > 0.0f)) return false;
-    const BvhRay R = bvh_ray(o, d);
+    BvhRay R = bvh_ray(o, d);
+    R.time = time;
     if (!(R.a > 0.0f)) return false;
     int st_ref[BVH_STACK];
     int st_key[BVH_STACK];
@@ -333,6 +343,12 @@ inline bool bvh_occluded(__global const float* restrict nodes, __global const fl
             minlane = st_key[sp];
         }
     }
+}
+
+// Any hit with 0 < t < tmax (shadow rays), at time 0.
+inline bool bvh_occluded(__global const float* restrict nodes, __global const float* restrict prims, int root,
+                         float3 o, float3 d, float tmax) {
+    return bvh_occluded_at(nodes, prims, root, o, d, tmax, 0.0f);
 }
 
 #endif

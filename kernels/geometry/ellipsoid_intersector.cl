@@ -12,6 +12,11 @@
 // The record (ELL_* words, kernels/layout/bvh.py) is reached from a sphere lane
 // marked radius < 0, whose tolbase row holds the record's offset from the packet.
 // Uniform spheres pay one test per packet for it (sph_packet_closest / _any).
+//
+// A sphere that moves while the shutter is open is a record lane too (MSP_* words, kind
+// LANE_MOVING_SPHERE): its centre and radius at the ray's time (BvhRay.time, [0, 1) over the
+// shutter) are interpolated linearly between the shutter's open and close, and its box in the
+// tree is the union of its boxes at both ends, which bounds it in between.
 #ifndef GEOMETRY_ELLIPSOID_INTERSECTOR_CL
 #define GEOMETRY_ELLIPSOID_INTERSECTOR_CL
 
@@ -48,12 +53,48 @@ inline RT P##_hit(__global const float* restrict e, RT ox, RT oy, RT oz, RT dx, 
     const RT ux = fx + t * gx, uy = fy + t * gy, uz = fz + t * gz;                                             \
     const RT wx = m00 * ux + m10 * uy + m20 * uz, wy = m01 * ux + m11 * uy + m21 * uz;                         \
     const RT wz = m02 * ux + m12 * uy + m22 * uz;                                                              \
-    const RT l1 = ABS(wx) + ABS(wy) + ABS(wz);                                                                 \
-    const RT il = l1 > 0.0f ? 1.0f / l1 : (RT)(0.0f);                                                          \
-    const RT ex = wx * il, ey = wy * il;                                                                       \
-    const RT sx = ex >= 0.0f ? (RT)(1.0f) : (RT)(-1.0f), sy = ey >= 0.0f ? (RT)(1.0f) : (RT)(-1.0f);           \
-    *nu = wz >= 0.0f ? ex : (1.0f - ABS(ey)) * sx;                                                             \
-    *nv = wz >= 0.0f ? ey : (1.0f - ABS(ex)) * sy;                                                             \
+    ELL_OCTAHEDRAL(RT, ABS, wx, wy, wz, nu, nv);                                                               \
+    return t;                                                                                                  \
+}
+
+// The octahedral encoding of the direction (wx, wy, wz) into *nu, *nv (decoded in scene/scene_data.cl).
+#define ELL_OCTAHEDRAL(RT, ABS, wx, wy, wz, nu, nv)                                                            \
+    {                                                                                                          \
+        const RT l1_ = ABS(wx) + ABS(wy) + ABS(wz);                                                            \
+        const RT il_ = l1_ > 0.0f ? 1.0f / l1_ : (RT)(0.0f);                                                   \
+        const RT ex_ = (wx) * il_, ey_ = (wy) * il_;                                                           \
+        const RT sx_ = ex_ >= 0.0f ? (RT)(1.0f) : (RT)(-1.0f), sy_ = ey_ >= 0.0f ? (RT)(1.0f) : (RT)(-1.0f);   \
+        *(nu) = (wz) >= 0.0f ? ex_ : (1.0f - ABS(ey_)) * sx_;                                                  \
+        *(nv) = (wz) >= 0.0f ? ey_ : (1.0f - ABS(ex_)) * sy_;                                                  \
+    }
+
+// MOVING_SPHERE_TEST_DEFINE(P, RT, ABS, SQRT, MIN) defines P##_hit(record, ray, time, &nu, &nv): a sphere whose
+// centre and radius move linearly over the shutter (time in [0, 1): open to close), tested at the ray's time with
+// the sphere's own quadratic and rules; the outward normal octahedral in (nu, nv).
+#define MOVING_SPHERE_TEST_DEFINE(P, RT, ABS, SQRT, MIN)                                                       \
+inline RT P##_hit(__global const float* restrict e, RT ox, RT oy, RT oz, RT dx, RT dy, RT dz, RT time,         \
+                  RT* nu, RT* nv) {                                                                            \
+    const RT fx = ox - (e[MSP_C_X_ROW] + time * e[MSP_D_X_ROW]);                                               \
+    const RT fy = oy - (e[MSP_C_Y_ROW] + time * e[MSP_D_Y_ROW]);                                               \
+    const RT fz = oz - (e[MSP_C_Z_ROW] + time * e[MSP_D_Z_ROW]);                                               \
+    const RT r = e[MSP_R0_ROW] + time * (e[MSP_R1_ROW] - e[MSP_R0_ROW]);                                       \
+    const RT a = dx * dx + dy * dy + dz * dz;                                                                  \
+    const RT inva = a > 0.0f ? 1.0f / a : (RT)(0.0f);                                                          \
+    const RT b = fx * dx + fy * dy + fz * dz;                                                                  \
+    const RT kk = b * inva;                                                                                    \
+    const RT lx = fx - kk * dx, ly = fy - kk * dy, lz = fz - kk * dz;                                          \
+    const RT disc = a * (r * r - (lx * lx + ly * ly + lz * lz));                                               \
+    const RT ff = fx * fx + fy * fy + fz * fz;                                                                 \
+    const RT c0 = ff - r * r;                                                                                  \
+    const RT tol = SPH_TOL * (ff + e[MSP_TOLBASE_ROW]);                                                        \
+    const RT sq = SQRT(disc);                                                                                  \
+    const RT qq = b < 0.0f ? sq - b : -(b + sq);                                                               \
+    const RT t0 = c0 / (qq == 0.0f ? (RT)(1.0f) : qq);                                                         \
+    const RT t1 = qq * inva;                                                                                   \
+    RT t = c0 > tol ? MIN(t0, t1) : (b < 0.0f ? t1 : (c0 < -tol ? t0 : (RT)(-1.0f)));                          \
+    t = (disc >= 0.0f) & (a > 0.0f) ? t : (RT)(-1.0f);                                                         \
+    const RT wx = fx + t * dx, wy = fy + t * dy, wz = fz + t * dz;                                             \
+    ELL_OCTAHEDRAL(RT, ABS, wx, wy, wz, nu, nv);                                                               \
     return t;                                                                                                  \
 }
 
@@ -61,19 +102,23 @@ inline RT P##_hit(__global const float* restrict e, RT ox, RT oy, RT oz, RT dx, 
 #define ELL_SQRT(x) __builtin_sqrtf((x) > 0.0f ? (x) : 0.0f)
 #define ELL_MIN(a, b) ((a) < (b) ? (a) : (b))
 ELLIPSOID_TEST_DEFINE(ell_ray, float, ELL_FABS, ELL_SQRT, ELL_MIN)
+MOVING_SPHERE_TEST_DEFINE(msp_ray, float, ELL_FABS, ELL_SQRT, ELL_MIN)
 
 // The record of lane `lane` of sphere packet pk (an ellipsoid lane: radius < 0).
 #define ELL_RECORD(pk, lane) ((pk) + as_int((pk)[SPH_TOLBASE_ROW * GEOM_PACKET_W + (lane)]))
 
 // The ellipsoid lanes of sphere packet pk against one ray: the closest hit with t < *t
 // (updates *t, *prim and the octahedral normal *u, *v), or, any != 0, whether one is hit.
-inline bool ell_packet_hit(__global const float* restrict pk, float3 o, float3 d, float* t, int* prim, float* u, float* v,
-                           const int any) {
+inline bool ell_packet_hit(__global const float* restrict pk, float3 o, float3 d, float time, float* t, int* prim, float* u,
+                           float* v, const int any) {
     bool found = false;
     for (int lane = 0; lane < GEOM_PACKET_W; ++lane) {
         if (!(pk[SPH_RADIUS_ROW * GEOM_PACKET_W + lane] < 0.0f)) continue;
         float nu, nv;
-        const float th = ell_ray_hit(ELL_RECORD(pk, lane), o.x, o.y, o.z, d.x, d.y, d.z, &nu, &nv);
+        __global const float* restrict e = ELL_RECORD(pk, lane);
+        const float th = e[ELL_KIND_ROW] == (float)LANE_MOVING_SPHERE
+                             ? msp_ray_hit(e, o.x, o.y, o.z, d.x, d.y, d.z, time, &nu, &nv)
+                             : ell_ray_hit(e, o.x, o.y, o.z, d.x, d.y, d.z, &nu, &nv);
         if (th > 0.0f && th < *t) {
             found = true;
             if (any) return true;

@@ -76,10 +76,10 @@ SPHERE_TEST_DEFINE(sph_pk, PKF, float, PKF, PKI, SPH_PK_LOAD, sph_sqrt, GEOM_MIN
 
 // Closest sphere of the packet with t < *t: updates *t, *prim (-(index + 1)) and *u, *v
 // (0 for a sphere, an ellipsoid's octahedral normal).
-inline bool sph_packet_closest(__global const float* restrict pk, float3 o, float3 d, float a, float inva,
+inline bool sph_packet_closest(__global const float* restrict pk, float3 o, float3 d, float a, float inva, float time,
                                float* t, int* prim, float* u, float* v) {
-    // ellipsoid lanes first (their NaN centres never pass the sphere test below)
-    const bool ell = sph_packet_has_ellipsoids(pk) && ell_packet_hit(pk, o, d, t, prim, u, v, 0);
+    // ellipsoid and moving-sphere lanes first (their NaN centres never pass the sphere test below)
+    const bool ell = sph_packet_has_ellipsoids(pk) && ell_packet_hit(pk, o, d, time, t, prim, u, v, 0);
     const sph_pkQuadratic q = sph_pk_quadratic(pk, 0, o.x, o.y, o.z, d.x, d.y, d.z, a, inva);
     if (!pk_any(q.ok)) return ell;
     const PKF th = sph_pk_root(pk, 0, &q, inva);
@@ -97,11 +97,11 @@ inline bool sph_packet_closest(__global const float* restrict pk, float3 o, floa
     return true;
 }
 
-inline bool sph_packet_any(__global const float* restrict pk, float3 o, float3 d, float a, float inva, float tmax) {
+inline bool sph_packet_any(__global const float* restrict pk, float3 o, float3 d, float a, float inva, float time, float tmax) {
     if (sph_packet_has_ellipsoids(pk)) {
         float t = tmax, u, v;
         int prim;
-        if (ell_packet_hit(pk, o, d, &t, &prim, &u, &v, 1)) return true;
+        if (ell_packet_hit(pk, o, d, time, &t, &prim, &u, &v, 1)) return true;
     }
     const sph_pkQuadratic q = sph_pk_quadratic(pk, 0, o.x, o.y, o.z, d.x, d.y, d.z, a, inva);
     if (!pk_any(q.ok)) return false;

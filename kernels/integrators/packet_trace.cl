@@ -39,6 +39,7 @@ typedef struct {
     lf dtol;      // |d|_1 TRI_TOL
     lf ddet;      // |d|_1 TRI_DET_EPS
     lf a, inva;   // d.d and 1 / d.d (spheres)
+    lf time;      // the samples' times over the shutter, [0, 1): moving spheres
 } PacketRays;
 
 inline lf pt_safe_inv(lf x) {
@@ -56,6 +57,7 @@ inline PacketRays packet_rays(lv3 o, lv3 d) {
     r.ddet = dsc * TRI_DET_EPS;
     r.a = v3_dot(d, d);
     r.inva = r.a > 0.0f ? 1.0f / r.a : LF(0.0f);
+    r.time = LF(0.0f);
     return r;
 }
 
@@ -86,13 +88,18 @@ inline mt_raysHit pt_par(__global const float* restrict pk, int k, const PacketR
 }
 
 ELLIPSOID_TEST_DEFINE(ell_rays, lf, lf_abs, lf_safe_sqrt, lf_min)
+MOVING_SPHERE_TEST_DEFINE(msp_rays, lf, lf_abs, lf_safe_sqrt, lf_min)
 
 // The hit distance of sphere k where a ray hits it (> 0), else <= 0; an ellipsoid (radius < 0)
 // also gives its octahedral normal in *nu, *nv (0 for a sphere).
 inline lf pt_sph(__global const float* restrict pk, int k, const PacketRays* R, lf* nu, lf* nv) {
     *nu = *nv = LF(0.0f);
-    if (pk[SPH_RADIUS_ROW * GEOM_PACKET_W + k] < 0.0f)
-        return ell_rays_hit(ELL_RECORD(pk, k), R->o.x, R->o.y, R->o.z, R->d.x, R->d.y, R->d.z, nu, nv);
+    if (pk[SPH_RADIUS_ROW * GEOM_PACKET_W + k] < 0.0f) {
+        __global const float* restrict e = ELL_RECORD(pk, k);
+        if (e[ELL_KIND_ROW] == (float)LANE_MOVING_SPHERE)
+            return msp_rays_hit(e, R->o.x, R->o.y, R->o.z, R->d.x, R->d.y, R->d.z, R->time, nu, nv);
+        return ell_rays_hit(e, R->o.x, R->o.y, R->o.z, R->d.x, R->d.y, R->d.z, nu, nv);
+    }
     const sph_raysQuadratic q = sph_rays_quadratic(pk, k, R->o.x, R->o.y, R->o.z, R->d.x, R->d.y, R->d.z, R->a, R->inva);
     const lf th = sph_rays_root(pk, k, &q, R->inva);
     return q.ok ? th : LF(-1.0f);
@@ -261,7 +268,7 @@ inline __attribute__((always_inline)) int packet_traverse(__global const float* 
 
 // Closest hit of each active lane's ray o + t d, 0 < t < tmax; returns the lanes
 // hit and their (t, u, v, prim) as scene_intersect does. prim is 0 in lanes not hit.
-inline li packet_closest(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, li active,
+inline li packet_closest(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, lf time, li active,
                          lf* t, lf* u, lf* v, li* prim) {
     *t = LF(RAY_TMAX_F);
     *u = *v = LF(0.0f);
@@ -269,7 +276,8 @@ inline li packet_closest(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, 
     li hit = LI(0);
     if (g->root == BVH_EMPTY_REF || !lany(active)) return hit;
     if (packet_mode) {
-        const PacketRays R = packet_rays(o, d);
+        PacketRays R = packet_rays(o, d);
+        R.time = time;
         lf tcur = (active & (R.a > 0.0f) & (tmax > 0.0f)) ? tmax : LF(-1.0f);
         lf tnum = tcur, tden = LF(1.0f), unum = LF(0.0f), vnum = LF(0.0f);
         if (packet_traverse(g->nodes, g->prims, g->root, &R, &tcur, &tnum, &tden, &unum, &vnum, prim, 0, &hit)) {
@@ -285,16 +293,16 @@ inline li packet_closest(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, 
         hit = LI(0);
     }
     // per lane
-    lf_lanes ox, oy, oz, dx, dy, dz, tm, T, U, V;
+    lf_lanes ox, oy, oz, dx, dy, dz, tm, T, U, V, TS;
     li_lanes P, A, H;
-    ox.v = o.x; oy.v = o.y; oz.v = o.z; dx.v = d.x; dy.v = d.y; dz.v = d.z; tm.v = tmax;
+    ox.v = o.x; oy.v = o.y; oz.v = o.z; dx.v = d.x; dy.v = d.y; dz.v = d.z; tm.v = tmax; TS.v = time;
     A.v = active;
     T.v = *t; U.v = *u; V.v = *v; P.v = *prim; H.v = hit;
     for (int l = 0; l < LANES; ++l) {
         if (!A.a[l]) continue;
         Hit h;
-        if (bvh_closest(g->nodes, g->prims, g->root, (float3)(ox.a[l], oy.a[l], oz.a[l]),
-                        (float3)(dx.a[l], dy.a[l], dz.a[l]), tm.a[l], &h)) {
+        if (bvh_closest_at(g->nodes, g->prims, g->root, (float3)(ox.a[l], oy.a[l], oz.a[l]),
+                           (float3)(dx.a[l], dy.a[l], dz.a[l]), tm.a[l], TS.a[l], &h)) {
             T.a[l] = h.t; U.a[l] = h.u; V.a[l] = h.v; P.a[l] = h.prim; H.a[l] = -1;
         }
     }
@@ -303,11 +311,12 @@ inline li packet_closest(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, 
 }
 
 // Lanes whose ray o + t d hits anything with 0 < t < tmax (only active lanes).
-inline li packet_occluded(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, li active) {
+inline li packet_occluded(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, lf time, li active) {
     li occ = LI(0);
     if (g->root == BVH_EMPTY_REF || !lany(active)) return occ;
     if (packet_mode) {
-        const PacketRays R = packet_rays(o, d);
+        PacketRays R = packet_rays(o, d);
+        R.time = time;
         lf tcur = (active & (R.a > 0.0f) & (tmax > 0.0f)) ? tmax : LF(-1.0f);
         lf tnum = LF(0.0f), tden = LF(1.0f), unum = LF(0.0f), vnum = LF(0.0f);
         li prim = LI(0);
@@ -315,14 +324,14 @@ inline li packet_occluded(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d,
             return occ & active;
         occ = LI(0);
     }
-    lf_lanes ox, oy, oz, dx, dy, dz, tm;
+    lf_lanes ox, oy, oz, dx, dy, dz, tm, TS;
     li_lanes A, O;
-    ox.v = o.x; oy.v = o.y; oz.v = o.z; dx.v = d.x; dy.v = d.y; dz.v = d.z; tm.v = tmax;
+    ox.v = o.x; oy.v = o.y; oz.v = o.z; dx.v = d.x; dy.v = d.y; dz.v = d.z; tm.v = tmax; TS.v = time;
     A.v = active;
     O.v = occ;
     for (int l = 0; l < LANES; ++l)
-        if (A.a[l] && bvh_occluded(g->nodes, g->prims, g->root, (float3)(ox.a[l], oy.a[l], oz.a[l]),
-                                   (float3)(dx.a[l], dy.a[l], dz.a[l]), tm.a[l]))
+        if (A.a[l] && bvh_occluded_at(g->nodes, g->prims, g->root, (float3)(ox.a[l], oy.a[l], oz.a[l]),
+                                      (float3)(dx.a[l], dy.a[l], dz.a[l]), tm.a[l], TS.a[l]))
             O.a[l] = -1;
     return O.v;
 }

@@ -57,9 +57,11 @@ inline lf power_heuristic(lf a, lf b) {
 // buffer, which the path's own part is added to when it ends (so the order of
 // the two does not matter). The queue holds fewer than LANES entries between
 // bounces; a bounce adds at most LANES.
+// The sampler dimension of a sample's time over the shutter (far from the vertices' 2 + 5 depth).
+#define PATH_TIME_DIM 0xFFFFu
 #define SQ_VECS 2
 typedef struct {
-    lf ox[SQ_VECS], oy[SQ_VECS], oz[SQ_VECS], dx[SQ_VECS], dy[SQ_VECS], dz[SQ_VECS], tmax[SQ_VECS];
+    lf ox[SQ_VECS], oy[SQ_VECS], oz[SQ_VECS], dx[SQ_VECS], dy[SQ_VECS], dz[SQ_VECS], tmax[SQ_VECS], tm[SQ_VECS];
     lf cr[SQ_VECS], cg[SQ_VECS], cb[SQ_VECS];
     li item[SQ_VECS];
     int n;
@@ -88,7 +90,8 @@ typedef struct {
     }
 #endif
 
-inline void shadow_push(ShadowQueue* q, int bits, lv3 o, lv3 d, lf tmax, lv3 c, li item) {
+inline void shadow_push(ShadowQueue* q, int bits, lv3 o, lv3 d, lf tmax, lf time, lv3 c, li item) {
+    SQ_APPEND(q->tm, q->n, time, bits);
     SQ_APPEND(q->ox, q->n, o.x, bits);
     SQ_APPEND(q->oy, q->n, o.y, bits);
     SQ_APPEND(q->oz, q->n, o.z, bits);
@@ -108,7 +111,7 @@ inline void shadow_trace(ShadowQueue* q, const SceneGeometry* geo, int packet_mo
     const int m = q->n < LANES ? q->n : LANES;
     const li active = LANE_IDS < m;
     const li lit = active & !packet_occluded(geo, packet_mode, v3(q->ox[0], q->oy[0], q->oz[0]),
-                                             v3(q->dx[0], q->dy[0], q->dz[0]), q->tmax[0], active);
+                                             v3(q->dx[0], q->dy[0], q->dz[0]), q->tmax[0], q->tm[0], active);
     const li keep = lit & v3_all_finite(v3(q->cr[0], q->cg[0], q->cb[0]));
     lf_lanes r, g, b;
     li_lanes it;
@@ -120,6 +123,7 @@ inline void shadow_trace(ShadowQueue* q, const SceneGeometry* geo, int packet_mo
     q->ox[0] = q->ox[1]; q->oy[0] = q->oy[1]; q->oz[0] = q->oz[1];
     q->dx[0] = q->dx[1]; q->dy[0] = q->dy[1]; q->dz[0] = q->dz[1];
     q->tmax[0] = q->tmax[1];
+    q->tm[0] = q->tm[1];
     q->cr[0] = q->cr[1]; q->cg[0] = q->cg[1]; q->cb[0] = q->cb[1];
     q->item[0] = q->item[1];
     q->n -= m;
@@ -161,6 +165,7 @@ __kernel void path_trace(
     lv3 prev_p = o;
     lf eta_scale = LF(1.0f);  // removes radiance scaling by refraction from the RR estimate
     lf cone = LF(0.0f);       // length of the camera + specular segments so far; -1 past a rough bounce
+    lf time = LF(0.0f);       // the sample's time over the shutter, [0, 1): every ray of the path is traced at it
     Sampler smp = sampler_start(seed, LU(0u), LU(0u), sampler_kind);
     ShadowQueue sq;
     sq.n = 0;
@@ -192,6 +197,9 @@ __kernel void path_trace(
                 smp.rindex = start ? s2.rindex : smp.rindex;
                 o = v3_sel(start, org, o);
                 d = v3_sel(start, dir, d);
+                // motion blur: the time comes from the sample's own counter (an independent number of its
+                // key, dimension PATH_TIME_DIM), so sample i of a pixel has it whatever the tile or pass
+                time = start ? uint_to_unit_float(sampler_hash(&s2, LU(PATH_TIME_DIM), 13u)) : time;
                 prev_p = v3_sel(start, org, prev_p);
                 L = v3_sel(start, v3_splat(LF(0.0f)), L);
                 beta = v3_sel(start, v3_splat(LF(1.0f)), beta);
@@ -219,7 +227,7 @@ __kernel void path_trace(
 
         lf t, hu, hv;
         li prim;
-        const li hit = packet_closest(&geo, packet_mode, o, d, LF(RAY_TMAX_F), alive, &t, &hu, &hv, &prim);
+        const li hit = packet_closest(&geo, packet_mode, o, d, LF(RAY_TMAX_F), time, alive, &t, &hu, &hv, &prim);
         li done = alive & !hit;
         if (env_on) {
             const li miss = done;
@@ -297,7 +305,7 @@ __kernel void path_trace(
                     const li mis = ok & !ls.delta;
                     if (lany(mis)) w = mis ? power_heuristic(ls.pdf, bsdf_pdf(&m, wo_l, wi_l)) : w;
                     const lv3 c = v3_scale(v3_mul(v3_mul(beta, f), ls.Le), w / ls.pdf);
-                    shadow_push(&sq, lane_bits(ok), so, sdir, stmax, c, item);
+                    shadow_push(&sq, lane_bits(ok), so, sdir, stmax, time, c, item);
                     if (sq.n >= LANES) shadow_trace(&sq, &geo, packet_mode, out_radiance);
                 }
             }

@@ -24,6 +24,8 @@
   the centre, the inverse of the 3x3 map A from the unit sphere (x = c + A u),
   row-major, and the tolerance base of the unit-sphere test in object space
   (kernels/geometry/ellipsoid_intersector.cl; worker/bvh/ellipsoids.py).
+  A sphere that moves while the shutter is open is such a lane too, with a
+  `MOVING_SPHERE` record (the records' last word says which).
 """
 
 from __future__ import annotations
@@ -53,9 +55,16 @@ PARALLELOGRAM = Rows("PAR", ("p0_x", "p0_y", "p0_z", "e1_x", "e1_y", "e1_z", "e2
 SPHERE = Rows("SPH", ("c_x", "c_y", "c_z", "radius", "tolbase", "id"))
 ELLIPSOID = Rows(
     "ELL",
-    ("c_x", "c_y", "c_z", "m00", "m01", "m02", "m10", "m11", "m12", "m20", "m21", "m22", "tolbase", "pad0", "pad1", "pad2"),
-    doc="one ellipsoid's record (words, not rows): centre, inverse map A^-1 row-major, tolerance base",
+    ("c_x", "c_y", "c_z", "m00", "m01", "m02", "m10", "m11", "m12", "m20", "m21", "m22", "tolbase", "pad0", "pad1", "kind"),
+    doc="one ellipsoid's record (words, not rows): centre, inverse map A^-1 row-major, tolerance base, kind LANE_ELLIPSOID",
 )
+MOVING_SPHERE = Rows(
+    "MSP",
+    ("c_x", "c_y", "c_z", "d_x", "d_y", "d_z", "r0", "r1", "tolbase", "pad0", "pad1", "pad2", "pad3", "pad4", "pad5", "kind"),
+    doc="one moving sphere's record (words): centre at shutter open, its displacement to shutter close, the radii at "
+    "open and close (linear in between), tolerance base, kind LANE_MOVING_SPHERE",
+)
+LANE_RECORDS = Constants({"LANE_ELLIPSOID": 0, "LANE_MOVING_SPHERE": 1}, "the kinds of a sphere packet's record lanes")
 
 LEAF_KINDS = Constants({"LEAF_TRI": 0, "LEAF_SPH": 1, "LEAF_PAR": 2}, "the primitive kind of a leaf")
 
@@ -73,4 +82,4 @@ CONSTANTS = Constants(
     "BVH node and leaf-code constants",
 )
 
-FAMILY = (NODE, TRIANGLE, PARALLELOGRAM, SPHERE, ELLIPSOID, LEAF_KINDS, CONSTANTS)
+FAMILY = (NODE, TRIANGLE, PARALLELOGRAM, SPHERE, ELLIPSOID, MOVING_SPHERE, LANE_RECORDS, LEAF_KINDS, CONSTANTS)

@@ -227,18 +227,16 @@ class Animation(ContractModel):
 class Shutter(ContractModel):
     """When the camera's shutter is open, in frames relative to the frame: frame k sees times [k + open, k + close].
 
-    Motion blur is designed (docs/animation.md) but not implemented: a shutter
-    that is open for a while (close > open) is refused, so that no farm renders
-    a sharp frame that was asked to be blurred.
+    A shutter that is open for a while (close > open) blurs what moves (docs/animation.md: spheres, with the
+    path integrator; anything else that moves while it is open is refused by its field, so that no farm
+    renders a sharp frame that was asked to be blurred).
     """
 
     open: float = Field(default=0.0, ge=-1.0, le=1.0, description="when the shutter opens, in frames relative to the frame (e.g. -0.25)")
     close: float = Field(default=0.0, ge=-1.0, le=1.0, description="when it closes, in frames relative to the frame (>= open; e.g. 0.25)")
 
     @model_validator(mode="after")
-    def _instant(self) -> Shutter:
+    def _order(self) -> Shutter:
         if self.close < self.open:
             raise ValueError(f"close: {self.close:g} is before open {self.open:g}")
-        if self.close > self.open:
-            raise ValueError("motion blur is not implemented yet (the shutter must close when it opens: open == close)")
         return self

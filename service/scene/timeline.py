@@ -319,10 +319,11 @@ def targets_of(scene: Scene) -> tuple[list[Target], list[str]]:
 
 
 def check_animation(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]:
-    """The problems of the scene's animation (empty when none): targets, the keys' fit, every frame's values."""
+    """The problems of the scene's animation (empty when none): targets, the keys' fit, every frame's values,
+    and what an open shutter would move (`shutter_problems`)."""
     animation = scene.animation
     if animation is None or not animation.tracks:
-        return []
+        return shutter_problems(scene, limits)
     targets, errors = targets_of(scene)
     if errors:
         return errors
@@ -335,7 +336,7 @@ def check_animation(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]:
         if problems:
             return problems  # the first frame that fails: one frame's messages say what to fix
         previous = _frame_updates(scene, targets, now)
-    return []
+    return shutter_problems(scene, limits)
 
 
 # -- the still at frame k ---------------------------------------------------------------------------------
@@ -372,5 +373,66 @@ def scene_at(scene: Scene, frame: int, limits: Limits = DEFAULT_LIMITS) -> Scene
     integrator = still.integrator
     if not animation.static_noise:
         integrator = integrator.model_copy(update={"seed": frame_seed(integrator.seed, frame)})
-    reduced = Animation(start=frame, end=frame, step=1, fps=animation.fps, static_noise=True, tracks=[])
+    # an open shutter keeps the tracks: the worker evaluates them at the shutter's ends (scene_at_time)
+    tracks = animation.tracks if shutter_open(scene) else []
+    reduced = Animation(start=frame, end=frame, step=1, fps=animation.fps, static_noise=True, tracks=tracks)
     return still.model_copy(update={"integrator": integrator, "animation": reduced})
+
+
+# -- motion blur: the scene at the shutter's ends ---------------------------------------------------------
+def shutter_open(scene: Scene) -> bool:
+    """Whether the camera's shutter stays open for a while (close > open): motion blur."""
+    shutter = scene.camera.shutter
+    return shutter is not None and shutter.close > shutter.open
+
+
+def scene_at_time(scene: Scene, t: float, limits: Limits = DEFAULT_LIMITS) -> Scene:
+    """The scene with every track evaluated at time ``t`` (a fraction of a frame allowed), nothing else changed:
+    what the worker takes the shutter's ends from (`worker.motion_blur`)."""
+    animation = scene.animation
+    if animation is None or not animation.tracks:
+        return scene
+    targets, errors = targets_of(scene)
+    if errors:
+        raise SceneError(errors)
+    objects, problems = _checked_updates(scene, targets, [track_value(track, t) for track in animation.tracks], t, limits)
+    if problems:
+        raise SceneError(problems)
+    return _with_objects(scene, objects, limits)
+
+
+def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]:
+    """What motion blur cannot render yet: only the path integrator draws it, and of what moves while the
+    shutter is open, only spheres (not ellipsoids, not emitters): a moving camera, mesh or other shape is
+    refused by its field, at the first frame where it moves."""
+    if not shutter_open(scene):
+        return []
+    if scene.integrator.type != "path":
+        return [f"camera.shutter: motion blur is rendered by the path integrator only (integrator.type is {scene.integrator.type})"]
+    animation = scene.animation
+    if animation is None or not animation.tracks:
+        return []
+    shutter = scene.camera.shutter
+    assert shutter is not None
+    for frame in animation.frames():
+        a, b = scene_at_time(scene, frame + shutter.open, limits), scene_at_time(scene, frame + shutter.close, limits)
+        if a.camera.model_dump(exclude={"shutter"}) != b.camera.model_dump(exclude={"shutter"}):
+            return [f"camera.shutter: at frame {frame} the camera moves while the shutter is open; motion blur moves spheres only (yet)"]
+        for i, (s0, s1) in enumerate(zip(a.shapes, b.shapes, strict=True)):
+            if np.array_equal(s0.matrix(), s1.matrix()):
+                continue
+            what = motion_problem(s0, s1)
+            if what:
+                return [f"shapes[{i}].transform: at frame {frame} {what}"]
+    return []
+
+
+def motion_problem(s0, s1) -> str | None:
+    """Why the shape cannot move from s0 (the shutter's open) to s1 (its close), or None."""
+    if s0.type != "sphere":
+        return f"the {s0.type} moves while the shutter is open; motion blur moves spheres only (yet)"
+    if s0.is_ellipsoid() or s1.is_ellipsoid():
+        return "an ellipsoid moves while the shutter is open; motion blur moves round spheres only (yet)"
+    if s0.is_emitter():
+        return "an emitting sphere moves while the shutter is open; moving lights are not blurred (yet)"
+    return None

@@ -44,7 +44,7 @@ import numpy as np
 from kernels.layout import bvh as layout
 
 from . import _build
-from .ellipsoids import Ellipsoids, mark_ellipsoid_lanes, sphere_boxes
+from .ellipsoids import Ellipsoids, MovingSpheres, mark_ellipsoid_lanes, sphere_boxes
 
 WIDE = layout.WIDE
 NODE_FLOATS = layout.NODE.words
@@ -124,13 +124,15 @@ def build_bvh(
     small_tree: int = SMALL_TREE,
     threads: int | None = None,
     ellipsoids: Ellipsoids | None = None,
+    moving_spheres: MovingSpheres | None = None,
 ) -> BVH:
     """The device BVH of ``triangles`` (n, 3, 3) and ``spheres`` (m, 4: centre, radius);
     ``pairs`` (k, 2): triangle indices (a, b) intersected as one parallelogram each
     (checked by worker.geometry.check_parallelograms; here only range and uniqueness).
     ``threads``: build threads (default: the cores this process may use); the result
     does not depend on it. ``ellipsoids``: which spheres are ellipsoids, and their maps
-    (worker/bvh/ellipsoids.py: built over their exact boxes, intersected in object space)."""
+    (worker/bvh/ellipsoids.py: built over their exact boxes, intersected in object space);
+    ``moving_spheres``: which move while the shutter is open (over the union of their boxes)."""
     tris = _as_f32(triangles, (3, 3), "triangles")
     sph = _as_f32(spheres if spheres is not None else np.zeros((0, 4), np.float32), (4,), "spheres")
     pr = None
@@ -146,21 +148,23 @@ def build_bvh(
         raise ValueError(f"threads must be in 1..{MAX_THREADS}")
     t0 = time.perf_counter()
     ell = ellipsoids if ellipsoids is not None and len(ellipsoids) else None
-    boxes = sphere_boxes(sph, ell) if ell is not None else None
+    specials = [x for x in (ell, moving_spheres) if x is not None and len(x)]
+    boxes = sphere_boxes(sph, *specials) if specials else None
     out = _build.build(
         tris, sph, packet_width, max_leaf, bins, max_depth, packet_cost, pr, min(small_tree, 8 * packet_width), n_threads, boxes
     )
     nodes = np.frombuffer(out.pop("nodes"), dtype=np.float32)
     prims = np.frombuffer(out.pop("prims"), dtype=np.float32)
     root = int(out.pop("root"))
-    if ell is not None:
-        prims = mark_ellipsoid_lanes(nodes, prims, root, packet_width, ell)
+    if specials:
+        prims = mark_ellipsoid_lanes(nodes, prims, root, packet_width, *specials)
     seconds = time.perf_counter() - t0
     if out["max_wide_depth"] > MAX_WIDE_DEPTH:  # cannot happen with max_depth <= 38
         raise RuntimeError(f"BVH too deep for the traversal stack: {out['max_wide_depth']}")
     out["n_triangles"] = len(tris)
     out["n_spheres"] = len(sph)
     out["n_ellipsoids"] = len(ell) if ell is not None else 0
+    out["n_moving_spheres"] = len(moving_spheres) if moving_spheres is not None else 0
     out["n_primitives"] = len(tris) - out["parallelograms"] + len(sph)
     return BVH(nodes=nodes, prims=prims, root=root, packet_width=packet_width, build_seconds=seconds, stats=out)
 

@@ -65,27 +65,74 @@ class Ellipsoids:
         return rec
 
 
-def sphere_boxes(spheres: np.ndarray, ellipsoids: Ellipsoids) -> np.ndarray:
+@dataclass
+class MovingSpheres:
+    """The spheres that move while the shutter is open (``index`` into the sphere array): centre and
+    radius at the shutter's open (``c0``, ``r0``) and close (``c1``, ``r1``), linear in between."""
+
+    index: np.ndarray
+    c0: np.ndarray
+    r0: np.ndarray
+    c1: np.ndarray
+    r1: np.ndarray
+
+    @classmethod
+    def none(cls) -> MovingSpheres:
+        return cls(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3)), np.zeros(0))
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def boxes(self) -> tuple[np.ndarray, np.ndarray]:
+        """The union of the boxes at both ends (it bounds the sphere at every time between, the motion
+        being linear), rounded outward to float32."""
+        r0, r1 = np.asarray(self.r0, np.float64)[:, None], np.asarray(self.r1, np.float64)[:, None]
+        lo = np.minimum(self.c0 - r0, self.c1 - r1) - 1e-6 * np.maximum(r0, r1)
+        hi = np.maximum(self.c0 + r0, self.c1 + r1) + 1e-6 * np.maximum(r0, r1)
+        return np.nextafter(lo.astype(np.float32), np.float32(-np.inf)), np.nextafter(hi.astype(np.float32), np.float32(np.inf))
+
+    def records(self) -> np.ndarray:
+        """(k, REC_WORDS) float32 (kernels/layout/bvh.py: MOVING_SPHERE)."""
+        rec = np.zeros((len(self), REC_WORDS), np.float32)
+        if not len(self):
+            return rec
+        w = {name: i for i, name in enumerate(layout.MOVING_SPHERE.rows)}
+        rec[:, w["c_x"] : w["c_x"] + 3] = self.c0
+        rec[:, w["d_x"] : w["d_x"] + 3] = np.asarray(self.c1, np.float64) - self.c0
+        rec[:, w["r0"]], rec[:, w["r1"]] = self.r0, self.r1
+        r = np.maximum(self.r0, self.r1)
+        rec[:, w["tolbase"]] = r * (r + np.maximum(np.abs(self.c0).max(axis=1), np.abs(self.c1).max(axis=1)))
+        rec[:, w["kind"]] = layout.LANE_RECORDS["LANE_MOVING_SPHERE"]
+        return rec
+
+
+def sphere_boxes(spheres: np.ndarray, *specials: Ellipsoids | MovingSpheres) -> np.ndarray:
     """(m, 6) float32 boxes (lo, hi) of all spheres for the builder: centre ± r, rounded
-    outward as the builder rounds a sphere's, and the ellipsoids' exact boxes."""
+    outward as the builder rounds a sphere's, and the special lanes' own boxes."""
     s = np.asarray(spheres, np.float32).reshape(-1, 4)
     r = np.abs(s[:, 3:4])
     boxes = np.concatenate([np.nextafter(s[:, :3] - r, np.float32(-np.inf)), np.nextafter(s[:, :3] + r, np.float32(np.inf))], axis=1)
-    lo, hi = ellipsoids.boxes()
-    boxes[ellipsoids.index, :3], boxes[ellipsoids.index, 3:] = lo, hi
+    for special in specials:
+        lo, hi = special.boxes()
+        boxes[special.index, :3], boxes[special.index, 3:] = lo, hi
     return np.ascontiguousarray(boxes, np.float32)
 
 
-def mark_ellipsoid_lanes(nodes: np.ndarray, prims: np.ndarray, root: int, packet_width: int, ellipsoids: Ellipsoids) -> np.ndarray:
-    """prims with the ellipsoids' lanes of every sphere leaf marked and their records appended."""
+def mark_ellipsoid_lanes(
+    nodes: np.ndarray, prims: np.ndarray, root: int, packet_width: int, *specials: Ellipsoids | MovingSpheres
+) -> np.ndarray:
+    """prims with the special spheres' lanes (ellipsoids, moving spheres) of every sphere leaf marked
+    and their records appended."""
     from .build import EMPTY_REF, LEAF_SPH, ROW_SPH_C, ROW_SPH_ID, ROW_SPH_RADIUS, ROW_SPH_TOLBASE, SPH_ROWS, decode_leaf
 
-    if not len(ellipsoids):
+    index = np.concatenate([np.asarray(sp.index, np.int64) for sp in specials]) if specials else np.zeros(0, np.int64)
+    if not len(index):
         return prims
-    out = np.concatenate([np.asarray(prims, np.float32), ellipsoids.records().ravel()])
+    records = np.concatenate([sp.records() for sp in specials])
+    out = np.concatenate([np.asarray(prims, np.float32), records.ravel()])
     first_record = len(prims)
-    slot = np.full(int(ellipsoids.index.max()) + 1, -1, np.int64)
-    slot[ellipsoids.index] = np.arange(len(ellipsoids))
+    slot = np.full(int(index.max()) + 1, -1, np.int64)
+    slot[index] = np.arange(len(index))
     refs = np.asarray(nodes, np.float32).view(np.int32).reshape(-1, layout.NODE.words)[:, layout.NODE.word("child") :][:, : layout.WIDE]
     refs = np.append(refs.ravel(), np.int32(root))
     code = ~refs & 0x7FFFFFFF

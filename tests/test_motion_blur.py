@@ -1,0 +1,107 @@
+"""Motion blur (camera.shutter; worker/motion_blur.py, kernels/geometry/ellipsoid_intersector.cl).
+
+* A sphere moving across the frame with the shutter open converges to the average of
+  many stills at evenly spaced times over the shutter: the block error against that
+  average falls as the samples grow.
+* A static scene renders the same bits with the shutter open as closed; a blurred
+  frame is the same tiled and untiled (each sample's time is its own).
+* What cannot move yet while the shutter is open is refused, naming the field.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from service.scene import SceneError, validate_scene
+from service.scene.timeline import scene_at, scene_at_time
+from tests.image_blocks import blocks
+from worker.render import render_frame
+
+FRAME, OPEN, CLOSE = 2, -0.5, 0.5
+
+
+def moving(spp: int, tile: int = 32, shutter=(OPEN, CLOSE), seed: int = 5) -> dict:
+    return {
+        "camera": {"eye": [0, 0, 5], "target": [0, 0, 0], "fov": 40, "shutter": {"open": shutter[0], "close": shutter[1]}},
+        "film": {"width": 32, "height": 32, "tile_size": tile, "filter": {"type": "box", "radius": 0.5}},
+        "integrator": {"type": "path", "spp": spp, "max_depth": 2, "seed": seed},
+        "shapes": [
+            {"type": "sphere", "radius": 0.5, "material": {"type": "diffuse", "reflectance": [0.8, 0.4, 0.2]}},
+            {"type": "rectangle", "transform": [{"scale": 3}, {"translate": [0, 0, -1]}]},
+        ],
+        "lights": [{"type": "environment", "radiance": 1.0}, {"type": "point", "position": [1, 2, 3], "intensity": 6}],
+        "animation": {
+            "start": 1,
+            "end": 3,
+            "tracks": [
+                {
+                    "target": "shapes[0].transform",
+                    "keys": [{"frame": 1, "value": {"translate": [-1.6, 0, 0]}}, {"frame": 3, "value": {"translate": [1.6, 0, 0]}}],
+                }
+            ],
+        },
+    }
+
+
+def render(d: dict) -> np.ndarray:
+    image, _ = render_frame(scene_at(validate_scene(d), FRAME))
+    return image.rgba.astype(np.float64)
+
+
+def stills_average(n: int = 16, spp: int = 64) -> np.ndarray:
+    scene = validate_scene(moving(spp, shutter=(0.0, 0.0)))
+    out = []
+    for j in range(n):
+        t = FRAME + OPEN + (j + 0.5) * (CLOSE - OPEN) / n
+        still = scene_at_time(scene, t).model_copy(update={"animation": None})
+        still = still.model_copy(update={"integrator": still.integrator.model_copy(update={"seed": 100 + j})})
+        out.append(render_frame(still)[0].rgba.astype(np.float64))
+    return np.mean(out, axis=0)
+
+
+def test_converges_to_the_average_of_stills():
+    ref = stills_average()
+    errors = []
+    for spp in (16, 256):
+        blur = render(moving(spp))
+        errors.append(np.abs(blocks(blur[..., :3], 8) - blocks(ref[..., :3], 8)).mean())
+    sharp = render(moving(256, shutter=(0.0, 0.0)))
+    sharp_error = np.abs(blocks(sharp[..., :3], 8) - blocks(ref[..., :3], 8)).mean()
+    assert errors[1] < 0.6 * errors[0], errors  # falls with spp (noise: ~1/4 from 16 to 256 spp, plus the reference's)
+    assert errors[1] < 0.25 * sharp_error, (errors, sharp_error)  # and it is the blur, not the sharp frame
+    # the streak: the sphere covers pixels along its path that the sharp frame leaves to the wall
+    assert np.abs(blur[..., 3] - ref[..., 3]).max() < 0.2
+
+
+def test_a_static_scene_is_bit_identical_with_the_shutter_open():
+    d = moving(16)
+    del d["animation"]
+    open_, closed = render(d), render({**d, "camera": {**d["camera"], "shutter": {"open": 0.0, "close": 0.0}}})
+    assert np.array_equal(open_, closed)
+
+
+def test_tiled_equals_untiled():
+    assert np.array_equal(render(moving(8, tile=32)), render(moving(8, tile=8)))
+
+
+@pytest.mark.parametrize(
+    "change,needle",
+    [
+        (lambda d: d["animation"]["tracks"][0].update(target="shapes[1].transform"), "shapes[1].transform: at frame 1 the rectangle moves"),
+        (
+            lambda d: d["animation"]["tracks"].append(
+                {"target": "camera.eye", "keys": [{"frame": 1, "value": [0, 0, 5]}, {"frame": 3, "value": [1, 0, 5]}]}
+            ),
+            "camera.shutter: at frame 1 the camera moves",
+        ),
+        (lambda d: d["shapes"][0].update(emission=[1, 1, 1]), "shapes[0].transform: at frame 1 an emitting sphere moves"),
+        (lambda d: d.update(integrator={"type": "photon"}), "camera.shutter: motion blur is rendered by the path integrator only"),
+    ],
+)
+def test_what_cannot_move_yet_is_refused(change, needle):
+    d = moving(4)
+    change(d)
+    with pytest.raises(SceneError) as e:
+        validate_scene(d)
+    assert any(needle in m for m in e.value.messages), e.value.messages
