@@ -76,7 +76,12 @@ class SceneRenderer:
         # The BVH builds (in C, without the GIL, on its own threads) while this thread
         # uploads the scene buffers, which need only the compiled scene.
         with ThreadPoolExecutor(1, thread_name_prefix="clfarm-bvh") as pool:
-            build = pool.submit(GeometryBuffers.build, cs.triangles, cs.spheres, parallelograms=cs.parallelograms, ellipsoids=cs.ellipsoids,
+            build = pool.submit(
+                GeometryBuffers.build,
+                cs.triangles,
+                cs.spheres,
+                parallelograms=cs.parallelograms,
+                ellipsoids=cs.ellipsoids,
                 moving_spheres=cs.moving_spheres,
             )
             self.scene_buffers = SceneBuffers(self.device, cs)

@@ -44,9 +44,9 @@ from service.scene.transforms import transform_normals, transform_points
 
 from .assets import AssetSource
 from .bvh.ellipsoids import Ellipsoids, MovingSpheres
-from .motion_blur import moving_spheres
 from .fresnel_diffuse import diffuse_fresnel_reflectance
 from .geometry import find_parallelograms
+from .motion_blur import moving_spheres
 from .tessellation import needs_tessellation, tessellate_shape
 from .tessellation.terrain import tessellate_terrain
 from .texture_atlas import TextureAtlas

@@ -1,0 +1,101 @@
+"""The cost of motion blur: the same scene rendered with the shutter closed and open.
+
+``python -m bench.motion_blur [--triangles 100000] [--spheres 400] [--spp 16] [--size 128] [--rounds 2]``
+
+The scene: a static mesh of about ``--triangles`` triangles (a finely cut
+terrain-like sheet, the background) and ``--spheres`` spheres that move across
+the frame (a transform track over frames 1-3, evaluated at frame 2). Rendered by
+the path integrator in process (worker.render.render_frame), interleaved rounds:
+
+* ``still``: the shutter closed (open == close): every sphere sharp at frame 2;
+* ``blur``: the shutter open over [-0.5, 0.5]: the spheres are moving-sphere
+  lanes of the BVH's sphere tree, bounded by the union of their boxes at the
+  shutter's ends, intersected at each sample's time; the static mesh is untouched.
+
+Printed per round: seconds of the render (after the scene is prepared, the BVH built),
+Msamples/s, CPU seconds of this process, and the blur/still ratio. Meshes do not
+move under motion blur yet (the contract refuses them): the ≥100k triangles here are
+static, and what moves is spheres.
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+
+import numpy as np
+
+from service.scene import validate_scene
+from service.scene.timeline import scene_at
+from worker.render import render_frame
+
+
+def sheet(n_triangles: int) -> dict:
+    k = max(2, int(np.sqrt(n_triangles / 2)))
+    x = np.linspace(-4, 4, k + 1)
+    X, Y = np.meshgrid(x, x, indexing="ij")
+    Z = 0.1 * np.sin(3 * X) * np.cos(2 * Y)
+    v = np.stack([X, Y, Z - 1.5], -1).reshape(-1, 3)
+    i = np.arange(k)[:, None] * (k + 1) + np.arange(k)[None]
+    tris = np.concatenate([np.stack([i, i + k + 1, i + 1], -1).reshape(-1, 3), np.stack([i + 1, i + k + 1, i + k + 2], -1).reshape(-1, 3)])
+    return {"type": "mesh", "vertices": v.tolist(), "indices": tris.tolist()}
+
+
+def scene(n_triangles: int, n_spheres: int, spp: int, size: int, shutter: tuple[float, float]) -> dict:
+    rng = np.random.default_rng(3)
+    shapes = [sheet(n_triangles)]
+    tracks = []
+    for j in range(n_spheres):
+        c = rng.uniform([-3, -3, -1], [3, 3, 0.5]).tolist()
+        shapes.append({"type": "sphere", "center": c, "radius": float(rng.uniform(0.05, 0.2))})
+        v = rng.normal(size=3) * 0.6
+        tracks.append(
+            {
+                "target": f"shapes[{j + 1}].transform",
+                "keys": [{"frame": 1, "value": {"translate": (-v).tolist()}}, {"frame": 3, "value": {"translate": v.tolist()}}],
+            }
+        )
+    return {
+        "camera": {"eye": [0, 0, 8], "target": [0, 0, 0], "fov": 50, "shutter": {"open": shutter[0], "close": shutter[1]}},
+        "film": {"width": size, "height": size, "tile_size": 32},
+        "integrator": {"type": "path", "spp": spp, "max_depth": 3, "seed": 1},
+        "shapes": shapes,
+        "lights": [{"type": "environment", "radiance": 0.5}, {"type": "point", "position": [2, 3, 6], "intensity": 40}],
+        "animation": {"start": 1, "end": 3, "tracks": tracks},
+    }
+
+
+def cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--triangles", type=int, default=100_000)
+    ap.add_argument("--spheres", type=int, default=400)
+    ap.add_argument("--spp", type=int, default=16)
+    ap.add_argument("--size", type=int, default=128)
+    ap.add_argument("--rounds", type=int, default=2)
+    a = ap.parse_args()
+    stills = {
+        name: scene_at(validate_scene(scene(a.triangles, a.spheres, a.spp, a.size, sh)), 2)
+        for name, sh in (("still", (0.0, 0.0)), ("blur", (-0.5, 0.5)))
+    }
+    samples = a.size * a.size * a.spp
+    print(f"{a.triangles} static triangles (about), {a.spheres} moving spheres, {a.size}x{a.size} at {a.spp} spp")
+    print(f"{'round':>5} {'render':>6} {'render s':>8} {'Msamples/s':>11} {'CPU s':>7}  (render s: after the BVH and uploads)")
+    for r in range(a.rounds):
+        seconds = {}
+        for name, still in stills.items():
+            c0 = cpu()
+            timings: dict = {}
+            _, total = render_frame(still, timings=timings)
+            render_s = total - timings["prepare_seconds"]
+            seconds[name] = render_s
+            print(f"{r + 1:>5} {name:>6} {render_s:8.2f} {samples / render_s / 1e6:11.3f} {cpu() - c0:7.2f}")
+        print(f"{r + 1:>5} blur/still: {seconds['blur'] / seconds['still']:.3f}")
+
+
+if __name__ == "__main__":
+    main()
