@@ -77,8 +77,8 @@ def test_hostile_files_are_refused_by_the_loader(fmt, data, needle):
 
 
 def test_the_count_is_checked_before_parsing():
-    # two million lines of junk: refused by its line count, never parsed (a parse would say "not a number")
-    junk = b"a,b,c\n" + b"x,y,z\n" * 2_000_000
+    # 100k lines of junk: refused by its line count, never parsed (a parse would say "not a number")
+    junk = b"a,b,c\n" + b"x,y,z\n" * 100_000
     with pytest.raises(TerrainFileError) as e:
         load_points(junk, "csv", MAX_TRIANGLES, 1e6)
     assert "beyond the limit max_triangles" in str(e.value)
