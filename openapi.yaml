@@ -3253,6 +3253,7 @@ components:
                 diffuse: '#/components/schemas/Diffuse'
                 gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                phong: '#/components/schemas/Phong'
                 rough_conductor: '#/components/schemas/RoughConductor'
                 rough_dielectric: '#/components/schemas/RoughDielectric'
                 rough_plastic: '#/components/schemas/RoughPlastic'
@@ -3262,6 +3263,7 @@ components:
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
             - $ref: '#/components/schemas/BlinnPhong'
+            - $ref: '#/components/schemas/Phong'
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
@@ -3500,6 +3502,7 @@ components:
                 diffuse: '#/components/schemas/Diffuse'
                 gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                phong: '#/components/schemas/Phong'
                 rough_conductor: '#/components/schemas/RoughConductor'
                 rough_dielectric: '#/components/schemas/RoughDielectric'
                 rough_plastic: '#/components/schemas/RoughPlastic'
@@ -3509,6 +3512,7 @@ components:
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
             - $ref: '#/components/schemas/BlinnPhong'
+            - $ref: '#/components/schemas/Phong'
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
@@ -3877,6 +3881,7 @@ components:
                 diffuse: '#/components/schemas/Diffuse'
                 gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                phong: '#/components/schemas/Phong'
                 rough_conductor: '#/components/schemas/RoughConductor'
                 rough_dielectric: '#/components/schemas/RoughDielectric'
                 rough_plastic: '#/components/schemas/RoughPlastic'
@@ -3886,6 +3891,7 @@ components:
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
             - $ref: '#/components/schemas/BlinnPhong'
+            - $ref: '#/components/schemas/Phong'
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
@@ -4506,6 +4512,7 @@ components:
                 diffuse: '#/components/schemas/Diffuse'
                 gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                phong: '#/components/schemas/Phong'
                 rough_conductor: '#/components/schemas/RoughConductor'
                 rough_dielectric: '#/components/schemas/RoughDielectric'
                 rough_plastic: '#/components/schemas/RoughPlastic'
@@ -4515,6 +4522,7 @@ components:
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
             - $ref: '#/components/schemas/BlinnPhong'
+            - $ref: '#/components/schemas/Phong'
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
@@ -5461,6 +5469,7 @@ components:
                 diffuse: '#/components/schemas/Diffuse'
                 gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                phong: '#/components/schemas/Phong'
                 rough_conductor: '#/components/schemas/RoughConductor'
                 rough_dielectric: '#/components/schemas/RoughDielectric'
                 rough_plastic: '#/components/schemas/RoughPlastic'
@@ -5470,6 +5479,7 @@ components:
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
             - $ref: '#/components/schemas/BlinnPhong'
+            - $ref: '#/components/schemas/Phong'
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
@@ -5897,6 +5907,150 @@ components:
           type: integer
       title: PathIntegrator
       type: object
+    Phong:
+      additionalProperties: false
+      properties:
+        normal_map:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'tangent-space normal map: RGB = (n + 1) / 2 with x along the surface''s +u tangent, y along +v, z
+            along the normal (OpenGL / glTF convention); linear data'
+          title: Normal Map
+        normal_scale:
+          default: 1.0
+          description: scales the normal map's x and y before normalising (glTF normalTexture.scale)
+          maximum: 100.0
+          minimum: 0.0
+          title: Normal Scale
+          type: number
+        opacity:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'alpha mask (cut-out, glTF alphaMode MASK): the image''s alpha channel, or its first channel if it
+            has none; the surface is absent where it is below `alpha_cutoff`, for every ray'
+          title: Opacity
+        alpha_cutoff:
+          default: 0.5
+          description: 'with `opacity`: cut out below this (glTF alphaCutoff)'
+          maximum: 1.0
+          minimum: 0.0
+          title: Alpha Cutoff
+          type: number
+        type:
+          const: phong
+          default: phong
+          description: '`phong`: energy-normalised Phong, (R·wi)^n about the mirror direction'
+          title: Type
+          type: string
+        kd:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - maximum: 1
+            minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+            required:
+            - spectrum
+            type: object
+          default:
+          - 0.5
+          - 0.5
+          - 0.5
+          description: diffuse reflectance, linear RGB
+          title: Kd
+        ks:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - maximum: 1
+            minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+            required:
+            - spectrum
+            type: object
+          default:
+          - 0.04
+          - 0.04
+          - 0.04
+          description: specular reflectance, linear RGB; kd + ks <= 1 per channel
+          title: Ks
+        exponent:
+          default: 64.0
+          description: Phong shininess n of (R·wi)^n
+          maximum: 100000.0
+          minimum: 1.0
+          title: Exponent
+          type: number
+        ambient:
+          default:
+          - 0.0
+          - 0.0
+          - 0.0
+          description: 'classic ambient term k_a·I_a (linear RGB, >= 0), added as constant emission wherever a path scatters
+            off the surface: non-physical, for matching classic renders'
+          maxItems: 3
+          minItems: 3
+          prefixItems:
+          - type: number
+          - type: number
+          - type: number
+          title: Ambient
+          type: array
+        two_sided:
+          default: true
+          description: 'shade the back face as the front; false: the back face is black'
+          title: Two Sided
+          type: boolean
+      title: Phong
+      type: object
     PhotonIntegrator:
       additionalProperties: false
       description: 'Photon mapping: a photon pass, then a gather pass (see kernels/integrators/photon_*.cl).
@@ -6099,6 +6253,7 @@ components:
                 diffuse: '#/components/schemas/Diffuse'
                 gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                phong: '#/components/schemas/Phong'
                 rough_conductor: '#/components/schemas/RoughConductor'
                 rough_dielectric: '#/components/schemas/RoughDielectric'
                 rough_plastic: '#/components/schemas/RoughPlastic'
@@ -6108,6 +6263,7 @@ components:
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
             - $ref: '#/components/schemas/BlinnPhong'
+            - $ref: '#/components/schemas/Phong'
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
@@ -6269,6 +6425,7 @@ components:
                 diffuse: '#/components/schemas/Diffuse'
                 gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                phong: '#/components/schemas/Phong'
                 rough_conductor: '#/components/schemas/RoughConductor'
                 rough_dielectric: '#/components/schemas/RoughDielectric'
                 rough_plastic: '#/components/schemas/RoughPlastic'
@@ -6278,6 +6435,7 @@ components:
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
             - $ref: '#/components/schemas/BlinnPhong'
+            - $ref: '#/components/schemas/Phong'
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
@@ -7088,11 +7246,11 @@ components:
         close].
 
 
-        Motion blur is designed (docs/animation.md) but not implemented: a shutter
+        A shutter that is open for a while (close > open) blurs what moves (docs/animation.md: spheres, with the
 
-        that is open for a while (close > open) is refused, so that no farm renders
+        path integrator; anything else that moves while it is open is refused by its field, so that no farm
 
-        a sharp frame that was asked to be blurred.'
+        renders a sharp frame that was asked to be blurred).'
       properties:
         open:
           default: 0.0
@@ -7126,6 +7284,7 @@ components:
                 diffuse: '#/components/schemas/Diffuse'
                 gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                phong: '#/components/schemas/Phong'
                 rough_conductor: '#/components/schemas/RoughConductor'
                 rough_dielectric: '#/components/schemas/RoughDielectric'
                 rough_plastic: '#/components/schemas/RoughPlastic'
@@ -7135,6 +7294,7 @@ components:
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
             - $ref: '#/components/schemas/BlinnPhong'
+            - $ref: '#/components/schemas/Phong'
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
@@ -7257,7 +7417,7 @@ components:
           type: array
         radius:
           default: 1.0
-          description: radius in object space (world units); `transform` may scale it uniformly
+          description: radius in object space (world units); a `transform` that scales unevenly makes it an ellipsoid
           exclusiveMinimum: 0.0
           title: Radius
           type: number
@@ -7403,6 +7563,7 @@ components:
                 diffuse: '#/components/schemas/Diffuse'
                 gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                phong: '#/components/schemas/Phong'
                 rough_conductor: '#/components/schemas/RoughConductor'
                 rough_dielectric: '#/components/schemas/RoughDielectric'
                 rough_plastic: '#/components/schemas/RoughPlastic'
@@ -7412,6 +7573,7 @@ components:
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
             - $ref: '#/components/schemas/BlinnPhong'
+            - $ref: '#/components/schemas/Phong'
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'
@@ -7519,20 +7681,46 @@ components:
           title: Type
           type: string
         points:
-          description: 'survey points (x, y, h): the vertex (x, h, y) of a y-up scene, triangulated over (x, y)'
-          items:
-            maxItems: 3
+          anyOf:
+          - items:
+              maxItems: 3
+              minItems: 3
+              prefixItems:
+              - type: number
+              - type: number
+              - type: number
+              type: array
             minItems: 3
-            prefixItems:
-            - type: number
-            - type: number
-            - type: number
             type: array
-          minItems: 3
+          - type: 'null'
+          default: null
+          description: 'inline survey points (x, y, h): the vertex (x, h, y) of a y-up scene, triangulated over (x, y)'
           title: Points
-          type: array
-      required:
-      - points
+        file:
+          anyOf:
+          - maxLength: 4096
+            type: string
+          - type: 'null'
+          default: null
+          description: a CSV (x,y,h per line) or .npy ((n, 3) array) of the points, relative to the scene file
+          title: File
+        asset:
+          anyOf:
+          - type: string
+          - type: 'null'
+          default: null
+          description: sha256 of an uploaded CSV or .npy of the points
+          title: Asset
+        format:
+          anyOf:
+          - enum:
+            - csv
+            - npy
+            type: string
+          - type: 'null'
+          default: null
+          description: format of `file` or `asset`
+          title: Format
       title: Terrain
       type: object
     ThinDielectric:
@@ -8075,6 +8263,7 @@ components:
                 diffuse: '#/components/schemas/Diffuse'
                 gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
+                phong: '#/components/schemas/Phong'
                 rough_conductor: '#/components/schemas/RoughConductor'
                 rough_dielectric: '#/components/schemas/RoughDielectric'
                 rough_plastic: '#/components/schemas/RoughPlastic'
@@ -8084,6 +8273,7 @@ components:
             oneOf:
             - $ref: '#/components/schemas/Diffuse'
             - $ref: '#/components/schemas/BlinnPhong'
+            - $ref: '#/components/schemas/Phong'
             - $ref: '#/components/schemas/Mirror'
             - $ref: '#/components/schemas/Conductor'
             - $ref: '#/components/schemas/Dielectric'

@@ -189,11 +189,12 @@ def test_a_wrong_track_is_refused_naming_the_track(track, message):
 
 def test_a_frame_whose_object_fails_its_own_check_names_the_track():
     scene = animated()
-    scene["animation"]["tracks"][2]["keys"][1]["value"]["scale"] = [1, 2, 1]  # the sphere's transform, non-uniform
+    scene["shapes"][0]["emission"] = [1, 1, 1]
+    scene["animation"]["tracks"][2]["keys"][1]["value"]["scale"] = [1, 2, 1]  # the sphere's transform: an emitting ellipsoid
     with pytest.raises(SceneError) as e:
         validate_scene(scene)
     assert e.value.messages == [
-        "animation.tracks[2]: at frame 2, shapes[0].transform: a sphere accepts only uniform scale (use a mesh for an ellipsoid)"
+        "animation.tracks[2]: at frame 2, shapes[0].emission: an ellipsoid (a sphere with a non-uniform scale) cannot emit yet; use a mesh"
     ]
 
 
@@ -214,7 +215,7 @@ def test_frame_range_limits_shutter_and_frames_outside_the_range():
     assert scene_at(scene, np.int64(2)) == scene_at(scene, 2)
     shutter = animated()
     shutter["camera"]["shutter"] = {"open": -0.25, "close": 0.25}
-    with pytest.raises(SceneError, match="camera.shutter: motion blur is not implemented yet"):
+    with pytest.raises(SceneError, match="camera.shutter: at frame 1 the camera moves while the shutter is open"):
         validate_scene(shutter)
     shutter["camera"]["shutter"] = {"open": 0.0, "close": 0.0}
     validate_scene(shutter)

@@ -68,9 +68,14 @@ def build_or_fetch(
     parallelograms: np.ndarray,
     share: BvhShare | None = None,
     stats: SharingStats | None = None,
+    **build_options,
 ) -> GeometryBuffers:
+    """``build_options``: GeometryBuffers.build's ellipsoids and moving spheres; a BVH with any of
+    them is built here and not shared (their lanes are not part of the prepared format yet)."""
+    if any(len(v) for v in build_options.values() if v is not None):
+        share = None
     if share is None:
-        geo = GeometryBuffers.build(triangles, spheres, parallelograms=parallelograms)
+        geo = GeometryBuffers.build(triangles, spheres, parallelograms=parallelograms, **build_options)
         if stats is not None:
             stats.count("built")
         return geo

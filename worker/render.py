@@ -92,9 +92,9 @@ class SceneRenderer:
         step("bvh", 1, len(PREPARE_STEPS))
         # The BVH builds (in C, without the GIL, on its own threads) while this thread
         # uploads the scene buffers, which need only the compiled scene.
-        # The resident geometry carries the alpha masks too (they follow the materials): a frame with
-        # masks makes its own.
-        if cs.alpha_masks.size:
+        # The resident geometry carries the alpha masks (they follow the materials), the ellipsoids'
+        # and moving spheres' records too: a frame with any makes its own.
+        if cs.alpha_masks.size or len(cs.ellipsoids) or len(cs.moving_spheres):  # (their records are per frame)
             geometry_cache = None
         key = geometry_key(cs.triangles, cs.spheres, cs.parallelograms) if geometry_cache is not None else ""
         cached = geometry_cache.lookup(key) if geometry_cache is not None else None
@@ -105,7 +105,16 @@ class SceneRenderer:
         else:
             with ThreadPoolExecutor(1, thread_name_prefix="clfarm-bvh") as pool:
                 # (or fetches it: a BVH another worker built for the same geometry; worker/bvh_sharing.py)
-                build = pool.submit(build_or_fetch, cs.triangles, cs.spheres, cs.parallelograms, bvh_share, bvh_stats)
+                build = pool.submit(
+                    build_or_fetch,
+                    cs.triangles,
+                    cs.spheres,
+                    cs.parallelograms,
+                    bvh_share,
+                    bvh_stats,
+                    ellipsoids=cs.ellipsoids,
+                    moving_spheres=cs.moving_spheres,
+                )
                 self.scene_buffers = SceneBuffers(self.device, cs)
                 self.geometry = build.result()
             self.device_geometry = self.geometry.upload(self.device, cs.alpha_masks)

@@ -30,6 +30,7 @@ from service.scene.materials import (
     Diffuse,
     GltfPbr,
     Mirror,
+    Phong,
     RoughConductor,
     RoughDielectric,
     RoughPlastic,
@@ -37,16 +38,20 @@ from service.scene.materials import (
     TwoSided,
 )
 from service.scene.meshfile import load_mesh
-from service.scene.shapes import Box, Mesh, Quad, Rectangle, Sphere
+from service.scene.shapes import Box, Mesh, Quad, Rectangle, Sphere, Terrain
+from service.scene.terrainfile import load_points
 from service.scene.transforms import transform_normals, transform_points
 
 from .alpha_masks import alpha_mask_buffer
 from .assets import AssetSource
+from .bvh.ellipsoids import Ellipsoids, MovingSpheres
 from .fresnel_diffuse import diffuse_fresnel_reflectance
 from .geometry import find_parallelograms
+from .motion_blur import moving_spheres
 from .surface_maps import link_maps, maps_record, needs_tangents
 from .tangents import transform_tangents, vertex_tangents
 from .tessellation import needs_tessellation, tessellate_shape
+from .tessellation.terrain import tessellate_terrain
 from .texture_atlas import TextureAtlas
 
 # The device codes and records (kernels/layout/): the contract names types, the worker codes them.
@@ -57,6 +62,7 @@ CAMERA_CODES = cameras.TYPES.values
 PRIM_FLAG_EMIT_TWO_SIDED, PRIM_FLAG_FLIPPED, PRIM_FLAG_TEXTURED = (
     scene_records.PRIM_FLAGS[f"PRIM_FLAG_{f}"] for f in ("EMIT_TWO_SIDED", "FLIPPED", "TEXTURED")
 )
+PRIM_FLAG_ELLIPSOID = scene_records.PRIM_FLAGS["PRIM_FLAG_ELLIPSOID"]
 MAT_FLAG_TWO_SIDED = materials.FLAGS["MAT_FLAG_TWO_SIDED"]
 MAT_FLAG_F82 = materials.FLAGS["MAT_FLAG_F82"]
 MATERIAL_CODES = materials.MATERIAL_CODES
@@ -126,6 +132,12 @@ class CompiledScene:
             return self.tri_normals
         return np.concatenate([self.tri_normals, self.tri_tangents]).astype(np.float32)
 
+    # the spheres that are ellipsoids (a non-uniform transform) and their maps x = c + A u:
+    # GeometryBuffers.build's `ellipsoids` (worker/bvh/ellipsoids.py)
+    ellipsoids: Ellipsoids = field(default_factory=Ellipsoids.none)
+    # the spheres that move while the shutter is open (worker/motion_blur.py): GeometryBuffers.build's `moving_spheres`
+    moving_spheres: MovingSpheres = field(default_factory=MovingSpheres.none)
+
     @property
     def n_lights(self) -> int:
         return int(self.lights.shape[0])
@@ -172,6 +184,10 @@ def material_record(m) -> np.ndarray:
         rec["p0"] = m.exponent
         rec["c0"] = _rgb_or_texture(m.kd)
         rec["c1"] = m.ks
+    elif isinstance(m, Phong):
+        rec["flags"] = MAT_FLAG_TWO_SIDED if m.two_sided else 0
+        rec["p0"] = m.exponent
+        rec["c0"], rec["c1"], rec["c2"] = m.kd, m.ks, m.ambient
     elif isinstance(m, Mirror):
         rec["flags"] = MAT_FLAG_TWO_SIDED
         rec["c0"] = m.reflectance
@@ -330,6 +346,14 @@ def luminance(rgb) -> float:
 
 def _shape_triangles(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
     """(n, 3, 3) object-space triangles, optional (n, 3, 3) vertex normals, (n, 3, 2) vertex (u, v)."""
+    if isinstance(shape, Terrain) and shape.points is None:  # a CSV or .npy of the points, checked as the API checks it
+        from service.settings import get_settings
+
+        limits = get_settings().limits
+        assert shape.format is not None  # the contract fills it in from the file's suffix
+        points = load_points(assets.source_bytes(shape.file, shape.asset), shape.format, limits.max_triangles, limits.max_coordinate)
+        tv, tf, tn, tuv = tessellate_terrain(points)
+        return tv[tf], tn[tf], tuv[tf]
     if needs_tessellation(shape):  # smooth shapes, terrains, quads and subdivision: worker/tessellation
         tv, tf, tn, tuv = tessellate_shape(shape, scene)
         return tv[tf], tn[tf], tuv[tf]
@@ -402,7 +426,11 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
     tan_chunks: list[np.ndarray | None] = []  # per triangle shape: its vertex tangents, where its material needs them
     pair_chunks: list[np.ndarray] = []  # candidate parallelograms: each quad's two triangles
     n_tris = 0
-    spheres, sphere_info = [], []
+    spheres: list[tuple[float, ...]] = []
+    sphere_info: list[tuple[int, int, int, int]] = []
+    ell_index: list[int] = []
+    ell_centre: list[np.ndarray] = []
+    ell_matrix: list[np.ndarray] = []
     emissions: list[tuple[float, float, float]] = []
     emission_textures: list[float] = []  # per emission: texture index + 1, or 0
     for si, shape in enumerate(scene.shapes):
@@ -419,9 +447,16 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
                 flags |= PRIM_FLAG_TEXTURED
             emission_textures.append(tex)
         if isinstance(shape, Sphere):
-            c, r = shape.world_center_radius()
+            c, r = shape.world_center_radius()  # an ellipsoid's bounding sphere: bounds and uv scale
+            flags |= PRIM_FLAG_FLIPPED if shape.flip_normals else 0
+            if shape.is_ellipsoid():
+                ce, a = shape.ellipsoid_map()
+                ell_index.append(len(spheres))
+                ell_centre.append(ce)
+                ell_matrix.append(a)
+                flags |= PRIM_FLAG_ELLIPSOID
             spheres.append((*c, r))
-            sphere_info.append((mat, -1, emission, flags | (PRIM_FLAG_FLIPPED if shape.flip_normals else 0)))
+            sphere_info.append((mat, -1, emission, flags))
             continue
         tris, nrms, uvs = _shape_triangles(shape, assets, scene)
         matrix = shape.matrix()
@@ -479,6 +514,9 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
         emissions_a[:, :3] = emissions
         emissions_a[:, 3] = emission_textures
 
+    moving = moving_spheres(scene)
+    if len(moving):  # their normals come with the hit (at the ray's time), as an ellipsoid's
+        sphere_info_a[moving.index, 3] |= PRIM_FLAG_ELLIPSOID
     envmap = environment_image(scene, assets, max_texture_texels)
     lights, power = _lights(scene, triangles, tri_info, spheres_a, sphere_info_a, emissions_a, envmap)
     env = -1
@@ -528,6 +566,10 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
         tri_tangents=tri_tangents.astype(np.float32),
         tangent_rows=tangent_rows,
         alpha_masks=alpha_mask_buffer(models, tri_info[:, 0], tri_uvs, spheres_a, sphere_info_a[:, 0], assets),
+        moving_spheres=moving,
+        ellipsoids=Ellipsoids(
+            np.asarray(ell_index, np.int64), np.asarray(ell_centre).reshape(-1, 3), np.asarray(ell_matrix).reshape(-1, 3, 3)
+        ),
     )
 
 

@@ -39,6 +39,7 @@ typedef struct {
     lf dtol;      // |d|_1 TRI_TOL
     lf ddet;      // |d|_1 TRI_DET_EPS
     lf a, inva;   // d.d and 1 / d.d (spheres)
+    lf time;      // the samples' times over the shutter, [0, 1): moving spheres
 } PacketRays;
 
 inline lf pt_safe_inv(lf x) {
@@ -56,6 +57,7 @@ inline PacketRays packet_rays(lv3 o, lv3 d) {
     r.ddet = dsc * TRI_DET_EPS;
     r.a = v3_dot(d, d);
     r.inva = r.a > 0.0f ? 1.0f / r.a : LF(0.0f);
+    r.time = LF(0.0f);
     return r;
 }
 
@@ -85,8 +87,19 @@ inline mt_raysHit pt_par(__global const float* restrict pk, int k, const PacketR
     return mt_rays_par(pk, k, R->o.x, R->o.y, R->o.z, R->d.x, R->d.y, R->d.z, R->dsc, R->ddet, esc, tolk);
 }
 
-// The hit distance of sphere k where a ray hits it (> 0), else <= 0.
-inline lf pt_sph(__global const float* restrict pk, int k, const PacketRays* R) {
+ELLIPSOID_TEST_DEFINE(ell_rays, lf, lf_abs, lf_safe_sqrt, lf_min)
+MOVING_SPHERE_TEST_DEFINE(msp_rays, lf, lf_abs, lf_safe_sqrt, lf_min)
+
+// The hit distance of sphere k where a ray hits it (> 0), else <= 0; an ellipsoid (radius < 0)
+// also gives its octahedral normal in *nu, *nv (0 for a sphere).
+inline lf pt_sph(__global const float* restrict pk, int k, const PacketRays* R, lf* nu, lf* nv) {
+    *nu = *nv = LF(0.0f);
+    if (pk[SPH_RADIUS_ROW * GEOM_PACKET_W + k] < 0.0f) {
+        __global const float* restrict e = ELL_RECORD(pk, k);
+        if (e[ELL_KIND_ROW] == (float)LANE_MOVING_SPHERE)
+            return msp_rays_hit(e, R->o.x, R->o.y, R->o.z, R->d.x, R->d.y, R->d.z, R->time, nu, nv);
+        return ell_rays_hit(e, R->o.x, R->o.y, R->o.z, R->d.x, R->d.y, R->d.z, nu, nv);
+    }
     const sph_raysQuadratic q = sph_rays_quadratic(pk, k, R->o.x, R->o.y, R->o.z, R->d.x, R->d.y, R->d.z, R->a, R->inva);
     const lf th = sph_rays_root(pk, k, &q, R->inva);
     return q.ok ? th : LF(-1.0f);
@@ -216,7 +229,8 @@ inline __attribute__((always_inline)) int packet_traverse(__global const float* 
                     __global const int* ids = (__global const int*)(pk + SPH_ID_ROW * GEOM_PACKET_W);
                     for (int k = 0; k < GEOM_PACKET_W; ++k) {
                         if (k > 0 && ids[k] == ids[k - 1]) break;
-                        const lf th = pt_sph(pk, k, R);
+                        lf nu, nv;
+                        const lf th = pt_sph(pk, k, R, &nu, &nv);
                         const li ok = (th > 0.0f) & (th < tc);
                         hits |= ok;
                         if (any) {
@@ -225,8 +239,8 @@ inline __attribute__((always_inline)) int packet_traverse(__global const float* 
                             tc = ok ? th : tc;
                             tnm = ok ? th : tnm;
                             tdn = ok ? LF(1.0f) : tdn;
-                            unm = ok ? LF(0.0f) : unm;
-                            vnm = ok ? LF(0.0f) : vnm;
+                            unm = ok ? nu : unm;
+                            vnm = ok ? nv : vnm;
                             pr = ok ? LI(-ids[k] - 1) : pr;
                         }
                     }
@@ -263,7 +277,7 @@ inline __attribute__((always_inline)) int packet_traverse(__global const float* 
 #define PT_CLOSEST packet_closest
 #define PT_OCCLUDED packet_occluded
 #endif
-inline li PT_CLOSEST(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, li active,
+inline li PT_CLOSEST(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, lf time, li active,
                          lf* t, lf* u, lf* v, li* prim) {
     *t = LF(RAY_TMAX_F);
     *u = *v = LF(0.0f);
@@ -271,7 +285,8 @@ inline li PT_CLOSEST(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf t
     li hit = LI(0);
     if (g->root == BVH_EMPTY_REF || !lany(active)) return hit;
     if (packet_mode) {
-        const PacketRays R = packet_rays(o, d);
+        PacketRays R = packet_rays(o, d);
+        R.time = time;
         lf tcur = (active & (R.a > 0.0f) & (tmax > 0.0f)) ? tmax : LF(-1.0f);
         lf tnum = tcur, tden = LF(1.0f), unum = LF(0.0f), vnum = LF(0.0f);
         if (packet_traverse(g->nodes, g->prims, g->root, &R, &tcur, &tnum, &tden, &unum, &vnum, prim, 0, &hit)) {
@@ -287,16 +302,16 @@ inline li PT_CLOSEST(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf t
         hit = LI(0);
     }
     // per lane
-    lf_lanes ox, oy, oz, dx, dy, dz, tm, T, U, V;
+    lf_lanes ox, oy, oz, dx, dy, dz, tm, T, U, V, TS;
     li_lanes P, A, H;
-    ox.v = o.x; oy.v = o.y; oz.v = o.z; dx.v = d.x; dy.v = d.y; dz.v = d.z; tm.v = tmax;
+    ox.v = o.x; oy.v = o.y; oz.v = o.z; dx.v = d.x; dy.v = d.y; dz.v = d.z; tm.v = tmax; TS.v = time;
     A.v = active;
     T.v = *t; U.v = *u; V.v = *v; P.v = *prim; H.v = hit;
     for (int l = 0; l < LANES; ++l) {
         if (!A.a[l]) continue;
         Hit h;
-        if (bvh_closest(g->nodes, g->prims, g->root, (float3)(ox.a[l], oy.a[l], oz.a[l]),
-                        (float3)(dx.a[l], dy.a[l], dz.a[l]), tm.a[l], &h)) {
+        if (bvh_closest_at(g->nodes, g->prims, g->root, (float3)(ox.a[l], oy.a[l], oz.a[l]),
+                           (float3)(dx.a[l], dy.a[l], dz.a[l]), tm.a[l], TS.a[l], &h)) {
             T.a[l] = h.t; U.a[l] = h.u; V.a[l] = h.v; P.a[l] = h.prim; H.a[l] = -1;
         }
     }
@@ -306,11 +321,12 @@ inline li PT_CLOSEST(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf t
 
 // Lanes whose ray o + t d hits anything with 0 < t < tmax (only active lanes).
 // (Cut-out surfaces included: as packet_closest.)
-inline li PT_OCCLUDED(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, li active) {
+inline li PT_OCCLUDED(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, lf time, li active) {
     li occ = LI(0);
     if (g->root == BVH_EMPTY_REF || !lany(active)) return occ;
     if (packet_mode) {
-        const PacketRays R = packet_rays(o, d);
+        PacketRays R = packet_rays(o, d);
+        R.time = time;
         lf tcur = (active & (R.a > 0.0f) & (tmax > 0.0f)) ? tmax : LF(-1.0f);
         lf tnum = LF(0.0f), tden = LF(1.0f), unum = LF(0.0f), vnum = LF(0.0f);
         li prim = LI(0);
@@ -318,14 +334,14 @@ inline li PT_OCCLUDED(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf 
             return occ & active;
         occ = LI(0);
     }
-    lf_lanes ox, oy, oz, dx, dy, dz, tm;
+    lf_lanes ox, oy, oz, dx, dy, dz, tm, TS;
     li_lanes A, O;
-    ox.v = o.x; oy.v = o.y; oz.v = o.z; dx.v = d.x; dy.v = d.y; dz.v = d.z; tm.v = tmax;
+    ox.v = o.x; oy.v = o.y; oz.v = o.z; dx.v = d.x; dy.v = d.y; dz.v = d.z; tm.v = tmax; TS.v = time;
     A.v = active;
     O.v = occ;
     for (int l = 0; l < LANES; ++l)
-        if (A.a[l] && bvh_occluded(g->nodes, g->prims, g->root, (float3)(ox.a[l], oy.a[l], oz.a[l]),
-                                   (float3)(dx.a[l], dy.a[l], dz.a[l]), tm.a[l]))
+        if (A.a[l] && bvh_occluded_at(g->nodes, g->prims, g->root, (float3)(ox.a[l], oy.a[l], oz.a[l]),
+                                      (float3)(dx.a[l], dy.a[l], dz.a[l]), tm.a[l], TS.a[l]))
             O.a[l] = -1;
     return O.v;
 }
@@ -346,9 +362,9 @@ inline li packet_cut(const SceneGeometry* g, lv3 o, lv3 d, lf t, lf u, lf v, li 
 
 // packet_closest_all without the cut-out hits: a lane whose hit is cut out traces again
 // from just past it (geometry/alpha_mask.cl: at most ALPHA_MAX_LAYERS passes).
-inline li packet_closest(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, li active,
+inline li packet_closest(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, lf time, li active,
                          lf* t, lf* u, lf* v, li* prim) {
-    li hit = packet_closest_all(g, packet_mode, o, d, tmax, active, t, u, v, prim);
+    li hit = packet_closest_all(g, packet_mode, o, d, tmax, time, active, t, u, v, prim);
     li redo = packet_cut(g, o, d, *t, *u, *v, *prim, hit);
     for (int layer = 1; layer < ALPHA_MAX_LAYERS && lany(redo); ++layer) {
         // the step past the hit: scene_data.cl's origin offset, over |d|
@@ -357,7 +373,7 @@ inline li packet_closest(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, 
         const li go = redo & (t0 < tmax);
         lf t2, u2, v2;
         li p2;
-        const li h2 = go & packet_closest_all(g, packet_mode, v3_madd(o, d, t0), d, tmax - t0, go, &t2, &u2, &v2, &p2);
+        const li h2 = go & packet_closest_all(g, packet_mode, v3_madd(o, d, t0), d, tmax - t0, time, go, &t2, &u2, &v2, &p2);
         *t = redo ? (h2 ? t0 + t2 : LF(RAY_TMAX_F)) : *t;
         *u = redo ? (h2 ? u2 : LF(0.0f)) : *u;
         *v = redo ? (h2 ? v2 : LF(0.0f)) : *v;
@@ -372,12 +388,12 @@ inline li packet_closest(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, 
 
 // packet_occluded_all without the cut-out hits (an occluded lane asks again for its
 // closest opaque hit).
-inline li packet_occluded(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, li active) {
-    li occ = packet_occluded_all(g, packet_mode, o, d, tmax, active);
+inline li packet_occluded(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf tmax, lf time, li active) {
+    li occ = packet_occluded_all(g, packet_mode, o, d, tmax, time, active);
     if (lany(occ)) {
         lf t, u, v;
         li prim;
-        occ = packet_closest(g, packet_mode, o, d, tmax, occ, &t, &u, &v, &prim);
+        occ = packet_closest(g, packet_mode, o, d, tmax, time, occ, &t, &u, &v, &prim);
     }
     return occ;
 }
