@@ -66,8 +66,8 @@ def test_strips_fans_non_indexed_and_the_default_material(tmp_path):
     assert strip_shape["indices"] == [[0, 1, 2], [2, 1, 3], [2, 3, 4]]  # every other triangle turned to keep the winding
     assert fan_shape["indices"] == [[0, 1, 2], [0, 2, 3]]
     assert strip_shape["material"] == fan_shape["material"] == "gltf-default"
-    assert result.scene["materials"]["gltf-default"] == {"type": "diffuse", "reflectance": [1.0, 1.0, 1.0]}
-    assert any("the default material" in w for w in result.warnings)
+    assert result.scene["materials"]["gltf-default"] == {"type": "gltf_pbr", "base_color": [1.0, 1.0, 1.0], "metallic": 1.0, "roughness": 1.0}
+    assert any("the default material" in w and "doubleSided false" in w for w in result.warnings)
     assert any("no lights" in w for w in result.warnings) and result.scene["lights"][0]["type"] == "environment"
     validate_scene(result.scene)
 
@@ -102,10 +102,13 @@ def test_cameras_perspective_orthographic_and_choice_by_name(tmp_path):
     assert (result.scene["film"]["width"], result.scene["film"]["height"]) == (960, 480)
     ortho = _import(d, tmp_path, camera="ortho")
     c = ortho.scene["camera"]
-    distance = c["eye"][2] - 3.0
-    assert c["target"] == [0.0, 0.0, 3.0] and distance > 100
-    assert math.tan(math.radians(c["fov"]) / 2) * distance == pytest.approx(1.0)  # the same ymag at the camera's plane
-    assert any("orthographic" in w for w in ortho.warnings)
+    assert c == {"type": "orthographic", "eye": [0.0, 0.0, 3.0], "target": [0.0, 0.0, 2.0], "up": [0.0, 1.0, 0.0],
+                 "film_height": 2.0, "near": 0.1, "far": 10.0}  # ymag is half the film's height
+    assert (ortho.scene["film"]["width"], ortho.scene["film"]["height"]) == (960, 480)  # xmag/ymag = 2
+    assert not any("orthographic" in w for w in ortho.warnings)
+    squeezed = _import(d, tmp_path, camera="ortho", resolution=(16, 16))
+    assert any("orthographic" in w and "xmag/ymag" in w for w in squeezed.warnings)
+    validate_scene(ortho.scene)
     with pytest.raises(Exception, match="no camera of that name"):
         _import(d, tmp_path, camera="nope")
 
@@ -133,11 +136,18 @@ def test_lights_punctual_photometric_conversion(tmp_path):
     result = _import(d, tmp_path)
     point, spot, sun = result.scene["lights"]
     assert point == {"type": "point", "position": [1.0, 2.0, 3.0], "intensity": [1.0, 0.5, 0.0]}  # 683 cd = 1 W/sr
-    assert spot["intensity"] == [2.0, 2.0, 2.0] and any("spot" in w for w in result.warnings)
-    # the sun points down (-z turned to -y): a point light far above, E·d² = 0.01·d²
-    pos = np.asarray(sun["position"])
-    d_ = np.linalg.norm(pos - [0.5, 0.5, 0.0])
-    assert pos[1] > 100 and sun["intensity"][0] == pytest.approx(0.01 * d_**2, rel=1e-6)
+    assert spot == {
+        "type": "spot",
+        "position": [0.0, 4.0, 0.0],
+        "direction": [0.0, 0.0, -1.0],  # the node's -z
+        "intensity": [2.0, 2.0, 2.0],
+        "cutoff_angle": pytest.approx(math.degrees(0.5)),
+        "beam_width": 1e-3,  # innerConeAngle 0 (clfarm's beam is > 0)
+    }
+    assert any("spot" in w and "falloff" in w for w in result.warnings)
+    # the sun shines along the node's -z, turned to -y: 6.83 lux = 0.01 W/m²
+    assert sun["type"] == "directional" and sun["irradiance"] == [0.01, 0.01, 0.01]
+    np.testing.assert_allclose(sun["direction"], [0, -1, 0], atol=1e-12)
     validate_scene(result.scene)
 
 
@@ -193,14 +203,16 @@ def test_transmission_is_a_dielectric_and_glb_images_are_extracted(tmp_path):
     result = _import(d, tmp_path)
     assert result.files["gltf-images/image0.png"].data == png
     glass = result.scene["materials"][result.scene["shapes"][1]["material"]]
-    assert glass == {"type": "dielectric", "ior": 1.33, "tint": [1.0, 1.0, 1.0]}
+    assert glass == {"type": "rough_dielectric", "roughness": 1.0, "ior": 1.33, "specular_transmittance": [1.0, 1.0, 1.0]}
+    assert any("thin-walled" in w for w in result.warnings)
 
 
 def test_import_equals_the_same_scene_written_as_clfarm_json(tmp_path):
     """The imported scene is the clfarm scene a user would write by hand for it (so its render is bit-identical)."""
     b = quad_builder()
     d = b.doc([b.node(mesh=0, translation=[0, 0, -1])])
-    d["materials"] = [{"name": "red", "pbrMetallicRoughness": {"baseColorFactor": [1, 0, 0, 1], "metallicFactor": 1, "roughnessFactor": 1}}]
+    pbr = {"baseColorFactor": [1, 0.5, 0, 1], "metallicFactor": 0.25, "roughnessFactor": 0.5}
+    d["materials"] = [{"name": "red", "doubleSided": True, "pbrMetallicRoughness": pbr}]
     d["meshes"][0]["primitives"][0]["material"] = 0
     d["cameras"] = [{"type": "perspective", "perspective": {"yfov": 1.0, "znear": 0.01}}]
     d["nodes"].append({"camera": 0, "translation": [0.5, 0.5, 1]})
@@ -211,7 +223,7 @@ def test_import_equals_the_same_scene_written_as_clfarm_json(tmp_path):
         "camera": {"eye": [0.5, 0.5, 1], "target": [0.5, 0.5, 0], "up": [0, 1, 0], "fov": math.degrees(1.0), "near": 0.01, "far": 1e4},
         "film": {"width": 16, "height": 16},
         "integrator": {"type": "path", "spp": 4, "max_depth": 8},
-        "materials": {"red": {"type": "diffuse", "reflectance": [1, 0, 0]}},
+        "materials": {"red": {"type": "two_sided", "bsdf": {"type": "gltf_pbr", "base_color": [1, 0.5, 0], "metallic": 0.25, "roughness": 0.5}}},
         "shapes": [
             {
                 "type": "mesh",

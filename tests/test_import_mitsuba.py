@@ -13,6 +13,7 @@ from test_cli import clfarm
 
 from service.importers import FolderSource, Options, import_bytes, import_path
 from service.scene import Limits, validate_scene
+from service.scene.camera import Camera
 
 DATA = Path(__file__).parent / "data" / "import"
 
@@ -33,9 +34,10 @@ def test_plugins_scene_imports_to_the_expected_clfarm_scene():
     assert cam["eye"] == [0.0, 1.0, 6.0]
     g = np.subtract(cam["target"], cam["eye"])
     np.testing.assert_allclose(g / np.linalg.norm(g), np.array([0, -0.5, -6]) / np.linalg.norm([0, -0.5, -6]))
-    assert cam["fov"] == pytest.approx(math.degrees(2 * math.atan(math.tan(math.radians(20)) * 32 / 48)))  # fov_axis x -> vertical
+    assert (cam["fov"], cam["fov_axis"]) == (40.0, "x")  # Mitsuba's fov along x, as clfarm's fov_axis x
+    assert Camera.model_validate(cam).tan_half_fov(48 / 32) == pytest.approx(math.tan(math.radians(20)) * 32 / 48)
     assert s["materials"]["white"] == {"type": "diffuse", "reflectance": [0.7, 0.7, 0.7], "two_sided": True}
-    assert s["materials"]["gold"]["type"] == "conductor" and s["materials"]["gold"]["eta"][0] == pytest.approx(0.143036)
+    assert s["materials"]["gold"] == {"type": "rough_conductor", "alpha": 0.2, "material": "Au", "specular_reflectance": [1.0, 1.0, 1.0]}
     rect, sphere, cube, disk = s["shapes"]
     assert rect["type"] == "rectangle" and rect["material"] == "white"
     np.testing.assert_allclose(rect["transform"][0]["matrix"], [[5, 0, 0, 0], [0, 0, 5, 0], [0, -5, 0, 0], [0, 0, 0, 1]], atol=1e-12)
@@ -44,7 +46,7 @@ def test_plugins_scene_imports_to_the_expected_clfarm_scene():
     assert disk["type"] == "mesh" and len(disk["indices"]) == 64 and disk["emission"] == [4.0, 4.0, 4.0]
     assert disk["material"] == {"type": "diffuse", "reflectance": [0.0, 0.0, 0.0], "two_sided": False}  # Mitsuba: black on an emitter
     assert s["lights"] == [{"type": "point", "position": [2.0, 3.0, 2.0], "intensity": [5.0, 5.0, 5.0]}]
-    assert any("roughconductor" in w and "line 25" in w for w in result.warnings)
+    assert any("roughconductor" in w and "line 25" in w and "beckmann distribution rendered as GGX" in w for w in result.warnings)
 
 
 def test_default_bsdf_is_one_sided_diffuse_and_no_emitter_gets_white_environment(tmp_path):
@@ -63,14 +65,16 @@ def test_default_bsdf_is_one_sided_diffuse_and_no_emitter_gets_white_environment
         ("diagonal", lambda t: 2 * math.atan(t * 50 / math.hypot(100, 50))),
     ],
 )
-def test_fov_axis_conversion(tmp_path, axis, expect):
+def test_fov_axis_carries_over(tmp_path, axis, expect):
     r = _xml(
         f'<sensor type="perspective"><float name="fov" value="30"/><string name="fov_axis" value="{axis}"/>'
         '<film type="hdrfilm"><integer name="width" value="100"/><integer name="height" value="50"/></film></sensor>'
         '<emitter type="constant"/>',
         tmp_path,
     )
-    assert r.scene["camera"]["fov"] == pytest.approx(math.degrees(expect(math.tan(math.radians(15)))))
+    cam = r.scene["camera"]
+    assert (cam["fov"], cam["fov_axis"]) == (30.0, axis)
+    assert 2 * math.atan(Camera.model_validate(cam).tan_half_fov(2.0)) == pytest.approx(expect(math.tan(math.radians(15))))
 
 
 def test_filters_and_crop(tmp_path):
@@ -87,19 +91,19 @@ def test_filters_and_crop(tmp_path):
 def test_approximations_warn_and_name_the_element(tmp_path):
     body = """<bsdf type="roughplastic" id="p"><rgb name="diffuse_reflectance" value="0.5"/><float name="alpha" value="0.3"/></bsdf>
 <bsdf type="normalmap" id="n"><bsdf type="diffuse"/></bsdf>
-<bsdf type="thindielectric" id="t"/>
+<bsdf type="plastic" id="t"/>
 <shape type="cube"><ref id="p"/></shape>
-<emitter type="spot"><transform name="to_world"><translate y="2"/></transform></emitter>
-<emitter type="directional"><vector name="direction" x="0" y="-1" z="0"/></emitter>
+<emitter type="sunsky"><vector name="sun_direction" x="0" y="1" z="0"/></emitter>
 <integrator type="volpath"/>"""
     r = _xml(body, tmp_path)
     w = "\n".join(r.warnings)
-    for needle in ("roughplastic", "normalmap", "thindielectric", "spot", "directional", "volpath"):
+    for needle in ("roughplastic", "normalmap", "plastic", "sunsky", "volpath"):
         assert needle in w
-    assert "s.xml line 2" in w  # the roughplastic's line
-    assert r.scene["materials"]["p"]["type"] == "blinn_phong"
-    spot, sun = r.scene["lights"]
-    assert spot["position"] == [0.0, 2.0, 0.0] and sun["position"][1] > 100
+    assert "s.xml line 2" in w  # the roughplastic's line (its beckmann distribution)
+    assert r.scene["materials"]["p"]["type"] == "rough_plastic"
+    assert r.scene["materials"]["t"]["alpha"] == 1e-4 and "smooth coat" in w
+    (sun,) = r.scene["lights"]
+    assert sun == {"type": "directional", "direction": [-0.0, -1.0, -0.0], "irradiance": [1.0, 1.0, 1.0], "angular_radius": 0.2667}
     validate_scene(r.scene)
 
 
@@ -108,10 +112,10 @@ def test_obj_shape_file_is_copied_and_ids_choose_the_camera(tmp_path):
     (tmp_path / "meshes" / "tri.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
     body = """<sensor type="perspective" id="a"><transform name="to_world">
 <lookat origin="0,0,5" target="0,0,0" up="0,1,0"/></transform></sensor>
-<sensor type="thinlens" id="b"><transform name="to_world"><lookat origin="0,0,9" target="0,0,0" up="0,1,0"/></transform></sensor>
+<sensor type="thinlens" id="b"><float name="focus_distance" value="9"/><transform name="to_world"><lookat origin="0,0,9" target="0,0,0" up="0,1,0"/></transform></sensor>
 <shape type="obj"><string name="filename" value="meshes/tri.obj"/><boolean name="flip_normals" value="true"/></shape>"""
     r = _xml(body, tmp_path, camera="b")
-    assert r.scene["camera"]["eye"] == [0.0, 0.0, 9.0] and any("aperture" in w for w in r.warnings)
+    assert r.scene["camera"]["eye"] == [0.0, 0.0, 9.0] and r.scene["camera"]["type"] == "thin_lens"
     shape = r.scene["shapes"][0]
     assert shape["file"] == "meshes/tri.obj" and shape["flip_normals"] is True
     assert any("has no normals" in w for w in r.warnings)  # Mitsuba would smooth them
@@ -154,25 +158,48 @@ def test_rest_import_converts_validates_and_stores_the_scene(api_farm, tmp_path)
     assert "m/tri.obj" in resp.text and "line 3" in resp.text
 
 
-def test_envmap_becomes_a_constant_environment_of_its_solid_angle_mean(tmp_path):
+def _write_exr(path, img):
     import OpenImageIO as oiio
 
-    img = np.zeros((8, 16, 3), dtype=np.float32)
-    img[:4] = [2.0, 1.0, 0.5]  # the upper hemisphere bright, the lower black
-    out = oiio.ImageOutput.create(str(tmp_path / "sky.exr"))
-    out.open(str(tmp_path / "sky.exr"), oiio.ImageSpec(16, 8, 3, oiio.FLOAT))
+    out = oiio.ImageOutput.create(str(path))
+    out.open(str(path), oiio.ImageSpec(img.shape[1], img.shape[0], 3, oiio.FLOAT))
     out.write_image(img)
     out.close()
-    r = _xml('<emitter type="envmap"><string name="filename" value="sky.exr"/><float name="scale" value="2"/></emitter>', tmp_path)
+
+
+def test_envmap_is_the_image_with_its_rotation_and_scale(tmp_path):
+    img = np.zeros((8, 16, 3), dtype=np.float32)
+    img[:4] = [2.0, 1.0, 0.5]
+    _write_exr(tmp_path / "sky.exr", img)
+    r = _xml(
+        '<emitter type="envmap"><string name="filename" value="sky.exr"/><float name="scale" value="2"/>'
+        '<transform name="to_world"><rotate y="1" angle="90"/><translate x="3"/></transform></emitter>',
+        tmp_path,
+    )
     (env,) = r.scene["lights"]
-    np.testing.assert_allclose(env["radiance"], [2.0, 1.0, 0.5], rtol=1e-6)  # half the sphere at 2x: the mean times the scale
-    assert any("envmap" in w for w in r.warnings)
+    assert env["file"] == "sky.exr" and env["scale"] == 2.0 and "sky.exr" in r.files
+    np.testing.assert_allclose(env["rotation"][0]["matrix"], [[0, 0, 1, 0], [0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 1]], atol=1e-12)
+    assert not any("envmap" in w for w in r.warnings)  # exact: no warning
+    validate_scene(r.scene)
+
+
+def test_envmap_of_a_png_becomes_a_constant_environment_of_its_solid_angle_mean(tmp_path):
+    from gltf_builder import png_bytes
+
+    (tmp_path / "sky.png").write_bytes(png_bytes(16, 8, (255, 255, 255)))
+    r = _xml('<emitter type="envmap"><string name="filename" value="sky.png"/><float name="scale" value="2"/></emitter>', tmp_path)
+    (env,) = r.scene["lights"]
+    np.testing.assert_allclose(env["radiance"], [2.0, 2.0, 2.0], rtol=1e-6)  # white (sRGB 1 = linear 1) times the scale
+    assert any("envmap" in w and "not EXR or HDR" in w for w in r.warnings)
 
 
 def test_focal_length_and_its_default(tmp_path):
     film = '<film type="hdrfilm"><integer name="width" value="100"/><integer name="height" value="100"/></film>'
     r = _xml(f'<sensor type="perspective"><string name="focal_length" value="18mm"/>{film}</sensor><emitter type="constant"/>', tmp_path)
     # Mitsuba 3.9.1's own x_fov of these sensors (mi.traverse): 80.718 and 34.022 degrees (square film: x = y)
-    assert r.scene["camera"]["fov"] == pytest.approx(80.7182, abs=1e-3)
+    def x_fov(cam):
+        return math.degrees(2 * math.atan(Camera.model_validate(cam).tan_half_fov(1.0)))
+
+    assert x_fov(r.scene["camera"]) == pytest.approx(80.7182, abs=1e-3)
     r = _xml(f'<sensor type="perspective">{film}</sensor><emitter type="constant"/>', tmp_path)
-    assert r.scene["camera"]["fov"] == pytest.approx(34.02206, abs=1e-3)
+    assert x_fov(r.scene["camera"]) == pytest.approx(34.02206, abs=1e-3)

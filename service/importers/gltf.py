@@ -259,7 +259,10 @@ class _GltfImport:
                     if lay.count != nv:
                         raise ImportRefused(f"{where}.attributes.{name}: {lay.count} elements, but POSITION has {nv}")
                 if "COLOR_0" in attrs:
-                    self.warnings.append(f"{where}.attributes.COLOR_0: vertex colours dropped (not supported yet)")
+                    self.warnings.append(
+                        f"{where}.attributes.COLOR_0: vertex colours dropped (clfarm's meshes carry no per-vertex colour; "
+                        "the material's base colour alone is rendered)"
+                    )
                 if prim.get("indices") is not None:
                     layouts["indices"] = accessor_layout(
                         self.doc, prim["indices"], f"{where}.indices", ("SCALAR",), INDEX, 3 * limits.max_triangles
@@ -447,21 +450,18 @@ class _GltfImport:
                 raise ImportRefused(f"{where}.orthographic: xmag and ymag must be > 0")
             if self.options.resolution is None:
                 film["width"] = max(1, round(height * xmag / ymag))
-            radius = 1.0 if self.bounds.empty() else float(np.linalg.norm(self.bounds.hi - self.bounds.lo))
-            distance = 100.0 * max(radius, ymag)
-            back = eye - forward * distance
-            self.warnings.append(
-                f"{where} (orthographic): approximated by a perspective camera {distance:.4g} units behind it with the same ymag"
-            )
-            fov = math.degrees(2.0 * math.atan(ymag / distance))
-            return {
-                "eye": back.tolist(),
-                "target": eye.tolist(),
-                "up": up.tolist(),
-                "fov": fov,
-                "near": distance * 0.5,
-                "far": distance * 4,
-            }, film
+            if abs(film["width"] - film["height"] * xmag / ymag) > 0.5 + 1e-9:  # more than the rounding to whole pixels
+                self.warnings.append(
+                    f"{where} (orthographic): the film's aspect {film['width']}x{film['height']} is not xmag/ymag = {xmag:g}/{ymag:g}; "
+                    "the height 2·ymag is kept and the width follows from the film"
+                )
+            camera = {"type": "orthographic", "eye": eye.tolist(), "target": (eye + forward).tolist(), "up": up.tolist()}
+            camera["film_height"] = 2.0 * ymag
+            near, far = o.get("znear"), o.get("zfar")
+            if isinstance(near, (int, float)) and near > 0:
+                camera["near"] = float(near)
+                camera["far"] = float(far) if isinstance(far, (int, float)) and far > near else max(1e4, float(near) * 10)
+            return camera, film
         raise ImportRefused(f"{where}.type: {kind!r} is neither perspective nor orthographic")
 
     # -- lights ----------------------------------------------------------------------------
@@ -485,21 +485,36 @@ class _GltfImport:
             position = world[:3, 3]
             if light.get("range") is not None:
                 self.warnings.append(f"{where}.range: dropped (lights reach everywhere)")
-            if kind in ("point", "spot"):
-                if kind == "spot":
-                    self.warnings.append(f"{where} (spot): rendered as a point light; the cone dropped")
+            axis = world[:3, :3] @ np.array([0.0, 0.0, -1.0])  # spot and directional lights shine along the node's -z
+            axis /= max(float(np.linalg.norm(axis)), 1e-30)
+            if kind == "point":
                 out.append({"type": "point", "position": position.tolist(), "intensity": radiometric})
+            elif kind == "spot":
+                out.append(self._spot(light, where, position, axis, radiometric))
             elif kind == "directional":
-                direction = world[:3, :3] @ np.array([0.0, 0.0, -1.0])
-                direction /= max(float(np.linalg.norm(direction)), 1e-30)
-                centre = np.zeros(3) if self.bounds.empty() else (self.bounds.lo + self.bounds.hi) / 2
-                radius = 1.0 if self.bounds.empty() else max(float(np.linalg.norm(self.bounds.hi - self.bounds.lo)) / 2, 1e-3)
-                d = min(1000.0 * radius, self.limits.max_coordinate / 2)
-                out.append({"type": "point", "position": (centre - direction * d).tolist(), "intensity": [c * d * d for c in radiometric]})
-                self.warnings.append(f"{where} (directional): rendered as a point light {d:.4g} units away")
+                out.append({"type": "directional", "direction": axis.tolist(), "irradiance": radiometric})
             else:
                 raise ImportRefused(f"{where}.type: {kind!r} is not point, spot or directional")
         return out
+
+    def _spot(self, light: dict, where: str, position: np.ndarray, axis: np.ndarray, intensity: list[float]) -> dict:
+        """A glTF spot → clfarm's spot: the same axis, intensity and cone edges; the falloff's shape differs (warned)."""
+        spot = light.get("spot") or {}
+        inner = float(spot.get("innerConeAngle", 0.0))
+        outer = float(spot.get("outerConeAngle", math.pi / 4.0))
+        if not 0.0 < outer <= math.pi / 2.0 + 1e-9:
+            raise ImportRefused(f"{where}.spot.outerConeAngle: {outer:g} must lie in (0, π/2]")
+        if not 0.0 <= inner < outer:
+            raise ImportRefused(f"{where}.spot.innerConeAngle: {inner:g} must lie in [0, outerConeAngle)")
+        cutoff = min(math.degrees(outer), 90.0)
+        beam = max(math.degrees(inner), 1e-3)
+        self.warnings.append(
+            f"{where} (spot): glTF's falloff ((cos θ − cos outer)/(cos inner − cos outer))² from innerConeAngle "
+            f"{math.degrees(inner):.4g}° to outerConeAngle {cutoff:.4g}° rendered as clfarm's ramp linear in θ "
+            "between the same angles (full inside the inner cone, 0 outside the outer in both)"
+        )
+        return {"type": "spot", "position": position.tolist(), "direction": axis.tolist(), "intensity": intensity,
+                "cutoff_angle": cutoff, "beam_width": beam}
 
 
 def triangulate(idx: np.ndarray, mode: int) -> np.ndarray:

@@ -34,6 +34,8 @@ import posixpath
 import numpy as np
 
 from ..scene import Limits
+from ..scene.interpolation import polar_decomposition, quaternion_matrix
+from ..scene.lights import ENVMAP_FORMATS
 from ..scene.meshfile import MeshFileError, load_mesh
 from .errors import ImportRefused
 from .mitsuba_objects import Obj, build
@@ -168,7 +170,7 @@ class _MitsubaImport:
         for e in obj.children_of("emitter"):
             if e.type != "area":
                 raise ImportRefused(f"{e.label()}: only an area emitter can be attached to a shape")
-            out["emission"] = rgb(e, "radiance", 1.0)
+            out["emission"] = rgb(e, "radiance", 1.0, self.ctx)
         if not bsdfs:
             # Mitsuba's default BSDF: one-sided diffuse 0.5, or black on an emitter (src/render/shape.cpp)
             grey = 0.0 if "emission" in out else 0.5
@@ -199,47 +201,100 @@ class _MitsubaImport:
     def _emitter(self, obj: Obj, _shapes_before: int):
         t = obj.type
         m = obj.get("to_world", None, ("transform",))
-        if t in ("point", "spot"):
-            if t == "spot":
-                self.ctx.warn(obj, "rendered as a point light; the cone (cutoff_angle, beam_width) dropped")
+        ctx = self.ctx
+        if t == "point":
             pos = obj.get("position", None, ("point",))
             if pos is None:
                 pos = list(m[:3, 3]) if m is not None else [0.0, 0.0, 0.0]
-            return {"type": "point", "position": [float(v) for v in pos], "intensity": rgb(obj, "intensity", 1.0)}
+            return {"type": "point", "position": [float(v) for v in pos], "intensity": rgb(obj, "intensity", 1.0, ctx)}
+        if t == "spot":
+            return self._spot(obj, np.eye(4) if m is None else m)
         if t == "constant":
-            return {"type": "environment", "radiance": rgb(obj, "radiance", 1.0)}
+            return {"type": "environment", "radiance": rgb(obj, "radiance", 1.0, ctx)}
         if t == "envmap":
-            scale = obj.number("scale", 1.0)
-            uri = obj.get("filename", None, ("string",))
-            if uri is None:
-                raise ImportRefused(f"{obj.label()}: an envmap needs filename")
-            mean = self._envmap_mean(uri, obj.label())
-            radiance = [float(scale * c) for c in mean]
-            self.ctx.warn(obj, f"rendered as a constant environment of the map's mean radiance {[round(c, 4) for c in radiance]}")
-            return {"type": "environment", "radiance": radiance}
+            return self._envmap(obj, m)
         if t == "directional":
-            irradiance = rgb(obj, "irradiance", 1.0)
             d = obj.get("direction", None, ("vector",))
-            direction = (
-                np.asarray(d, dtype=np.float64) if d is not None else (m[:3, :3] @ [0, 0, 1] if m is not None else np.array([0, 0, 1.0]))
-            )
-            direction = direction / max(float(np.linalg.norm(direction)), 1e-30)
-
-            def make() -> dict:
-                centre = np.zeros(3) if self.bounds.empty() else (self.bounds.lo + self.bounds.hi) / 2
-                radius = 1.0 if self.bounds.empty() else max(float(np.linalg.norm(self.bounds.hi - self.bounds.lo)) / 2, 1e-3)
-                dist = min(1000.0 * radius, self.limits.max_coordinate / 2)
-                self.ctx.warn(obj, f"rendered as a point light {dist:.4g} units away")
-                return {
-                    "type": "point",
-                    "position": (centre - direction * dist).tolist(),
-                    "intensity": [c * dist * dist for c in irradiance],
-                }
-
-            return make
+            direction = np.asarray(d, np.float64) if d is not None else (m[:3, :3] @ [0, 0, 1] if m is not None else np.array([0, 0, 1.0]))
+            if not float(np.linalg.norm(direction)) > 1e-12:
+                raise ImportRefused(f"{obj.label()}: the direction is zero")
+            return {"type": "directional", "direction": (direction / np.linalg.norm(direction)).tolist(), "irradiance": rgb(obj, "irradiance", 1.0, ctx)}
+        if t == "sunsky":
+            return self._sunsky(obj)
         if t == "area":
             raise ImportRefused(f"{obj.label()}: an area emitter must be inside a <shape>")
-        raise ImportRefused(f"{obj.label()}: the emitter plugin '{t}' is not supported (area, point, spot, directional, constant, envmap)")
+        raise ImportRefused(
+            f"{obj.label()}: the emitter plugin '{t}' is not supported (area, point, spot, directional, constant, envmap, sunsky)"
+        )
+
+    def _spot(self, obj: Obj, m: np.ndarray) -> dict:
+        """Mitsuba's spot: at to_world's origin, along its +z; clfarm's spot has Mitsuba's falloff (exact)."""
+        if obj.child("texture") is not None:
+            raise ImportRefused(f"{obj.child('texture').label()}: a projected spot texture is not supported")  # type: ignore[union-attr]
+        cutoff = obj.number("cutoff_angle", 20.0)
+        beam = obj.number("beam_width", cutoff * 0.75)
+        if not 0.0 < cutoff <= 90.0:
+            raise ImportRefused(f"{obj.label()}: cutoff_angle {cutoff:g} must lie in (0, 90] degrees")
+        if not 0.0 < beam:
+            raise ImportRefused(f"{obj.label()}: beam_width {beam:g} must be > 0")
+        if beam > cutoff:
+            self.ctx.warn(obj, f"beam_width {beam:g} > cutoff_angle {cutoff:g}: clamped to the cutoff (Mitsuba does the same)")
+            beam = cutoff
+        axis = m[:3, :3] @ np.array([0.0, 0.0, 1.0])
+        if not float(np.linalg.norm(axis)) > 1e-12:
+            raise ImportRefused(f"{obj.label()}: to_world is singular")
+        return {
+            "type": "spot",
+            "position": m[:3, 3].tolist(),
+            "direction": (axis / np.linalg.norm(axis)).tolist(),
+            "intensity": rgb(obj, "intensity", 1.0, self.ctx),
+            "cutoff_angle": cutoff,
+            "beam_width": beam,
+        }
+
+    def _envmap(self, obj: Obj, m: np.ndarray | None) -> dict:
+        """An equirectangular EXR/HDR envmap: clfarm's environment image has Mitsuba's mapping, so to_world's
+        rotation and ``scale`` carry over exactly; another image format: its mean radiance (warning)."""
+        scale = obj.number("scale", 1.0)
+        uri = obj.get("filename", None, ("string",))
+        if uri is None:
+            raise ImportRefused(f"{obj.label()}: an envmap needs filename")
+        if not scale > 0.0:
+            raise ImportRefused(f"{obj.label()}: scale {scale:g} must be > 0")
+        ext = posixpath.splitext(uri)[1].lower().lstrip(".")
+        if ext not in ENVMAP_FORMATS:
+            mean = self._envmap_mean(uri, obj.label())
+            radiance = [float(scale * c) for c in mean]
+            self.ctx.warn(
+                obj, f"'{uri}' is not EXR or HDR: rendered as a constant environment of the map's mean radiance {[round(c, 4) for c in radiance]}"
+            )
+            return {"type": "environment", "radiance": radiance}
+        out: dict = {"type": "environment", "file": self.add_file(uri, obj.label()), "scale": scale}
+        if m is not None:
+            r = m[:3, :3]
+            if not (np.allclose(r @ r.T, np.eye(3), atol=1e-6) and np.linalg.det(r) > 0.0):
+                _, q, _ = polar_decomposition(m)
+                r = quaternion_matrix(q)
+                self.ctx.warn(obj, "to_world is not a rotation: its scale or shear dropped (the rotation of its polar decomposition kept)")
+            if not np.allclose(r, np.eye(3), atol=1e-12):
+                rot = np.eye(4)
+                rot[:3, :3] = r
+                out["rotation"] = [{"matrix": _rows(rot)}]  # a translation turns no direction: dropped, as Mitsuba ignores it
+        return out
+
+    def _sunsky(self, obj: Obj) -> dict:
+        """Mitsuba's sunsky (Hosek-Wilkie sky and sun): only the sun's direction is kept, as a directional light."""
+        d = obj.get("sun_direction", None, ("vector",))
+        if d is None or not float(np.linalg.norm(d)) > 1e-12:
+            raise ImportRefused(f"{obj.label()}: sunsky without a sun_direction (its latitude/longitude/time form) is not supported")
+        to_sun = np.asarray(d, np.float64) / np.linalg.norm(d)
+        sun_scale = obj.number("sun_scale", 1.0)
+        self.ctx.warn(
+            obj,
+            "approximated: a directional sun from sun_direction (angular radius 0.2667°) of irradiance sun_scale W/m²; "
+            "the Hosek-Wilkie sky and the sun's spectral brightness are not modelled",
+        )
+        return {"type": "directional", "direction": (-to_sun).tolist(), "irradiance": [sun_scale] * 3, "angular_radius": 0.2667}
 
     def _envmap_mean(self, uri: str, where: str) -> list[float]:
         """The solid-angle mean RGB of a latitude-longitude map (rows weighted by sin θ)."""
@@ -302,43 +357,31 @@ class _MitsubaImport:
         forward = forward / max(float(np.linalg.norm(forward)), 1e-30)
         near, far = sensor.number("near_clip", 0.01), sensor.number("far_clip", 10000.0)
         t = sensor.type
+        base = {"eye": eye.tolist(), "target": (eye + forward).tolist(), "up": (up / np.linalg.norm(up)).tolist()}
+        base.update(near=near, far=max(far, near * 2))
         if t in ("perspective", "thinlens"):
-            if t == "thinlens":
-                self.ctx.warn(sensor, "rendered as a pinhole camera; the aperture (depth of field) dropped")
             if "fov" in sensor.props:
                 fov = sensor.number("fov", 0.0)
                 axis = sensor.get("fov_axis", "x", ("string",))
             else:  # Mitsuba's focal_length (default 50mm) on a 36×24 mm film: a field of view along the diagonal
                 fov, axis = focal_length_fov(sensor), "diagonal"
-            vfov = vertical_fov(fov, axis, width, height, sensor)
-            camera = {
-                "eye": eye.tolist(),
-                "target": (eye + forward).tolist(),
-                "up": up.tolist(),
-                "fov": vfov,
-                "near": near,
-                "far": max(far, near * 2),
-            }
+            vertical_fov(fov, axis, width, height, sensor)  # checks the fov and its axis, naming the sensor
+            camera = {**base, "fov": fov, "fov_axis": axis}
+            if t == "thinlens":
+                radius = sensor.number("aperture_radius", 0.1)
+                focus = sensor.number("focus_distance", 0.0)
+                if radius < 0.0:
+                    raise ImportRefused(f"{sensor.label()}: aperture_radius {radius:g} must be >= 0")
+                if not focus > 0.0:
+                    raise ImportRefused(f"{sensor.label()}: a thinlens needs focus_distance > 0")
+                camera.update(type="thin_lens", aperture_radius=radius, focus_distance=focus)
             return camera, film, sampler
         if t == "orthographic":
-            # Mitsuba's orthographic sensor sees [-1, 1] (the smaller side) scaled by to_world.
-            half = float(np.linalg.norm(m[:3, 1])) * (1.0 if height <= width else height / width)
-            distance = 1000.0 * half
-            self.ctx.warn(sensor, f"orthographic: approximated by a perspective camera {distance:.4g} units behind it")
-            back = eye - forward * distance
-            fov = math.degrees(2.0 * math.atan(half / distance))
-            return (
-                {
-                    "eye": back.tolist(),
-                    "target": eye.tolist(),
-                    "up": (up / np.linalg.norm(up)).tolist(),
-                    "fov": fov,
-                    "near": distance * 0.5,
-                    "far": distance * 4,
-                },
-                film,
-                sampler,
-            )
+            # Mitsuba's orthographic film is [-1, 1] wide along x, scaled by to_world (clfarm's `scale`).
+            sx, sy = (float(np.linalg.norm(m[:3, i])) for i in (0, 1))
+            if abs(sx - sy) > 1e-6 * max(sx, sy):
+                self.ctx.warn(sensor, f"to_world scales x by {sx:g} and y by {sy:g}: the film keeps x's width, y follows from the aspect")
+            return {**base, "type": "orthographic", "scale": sx}, film, sampler
         raise ImportRefused(f"{sensor.label()}: the sensor plugin '{t}' is not supported (perspective, thinlens, orthographic)")
 
     def _film(self, obj: Obj | None) -> dict:

@@ -61,6 +61,40 @@ class Obj:
         return [o for _, o in self.children if o.tag == tag]
 
 
+@dataclass
+class Spectrum:
+    """A ``<spectrum>`` that is not one number: ``wavelength:value`` pairs, or ``type="blackbody"`` (kelvin)."""
+
+    samples: list[list[float]] = field(default_factory=list)
+    kelvin: float | None = None
+
+
+def _spectrum_pairs(value: str, node: XNode) -> Spectrum:
+    pairs = []
+    for item in (p for p in _SPLIT.split(value.strip()) if p):
+        lam, sep, v = item.partition(":")
+        if not sep:
+            raise ImportRefused(f"{node.label()}: '{item}' is not a wavelength:value pair")
+        pairs.append(floats(f"{lam} {v}", node, 2))
+    return Spectrum(samples=pairs)
+
+
+def _spectrum_plugin(node: XNode) -> Spectrum:
+    """``<spectrum type="blackbody"><float name="temperature" .../></spectrum>`` (the only spectrum plugin taken)."""
+    kind = node.attrs["type"]
+    if kind != "blackbody":
+        raise ImportRefused(f"{node.label()}: the spectrum plugin '{kind}' is not supported (blackbody, or wavelength:value pairs)")
+    kelvin = None
+    for child in node.children:
+        if child.tag == "float" and child.attrs.get("name") == "temperature":
+            kelvin = floats(_attr(child, "value"), child, 1)[0]
+        else:
+            raise ImportRefused(f"{child.label()}: a blackbody takes only <float name=\"temperature\">")
+    if kelvin is None or not 100.0 <= kelvin <= 1.0e5:
+        raise ImportRefused(f"{node.label()}: a blackbody needs a temperature in [100, 100000] kelvin")
+    return Spectrum(kelvin=kelvin)
+
+
 def floats(text: str, node: XNode, n: int | None = None) -> list[float]:
     try:
         values = [float(v) for v in _SPLIT.split(text.strip()) if v]
@@ -163,6 +197,8 @@ def transform(node: XNode) -> np.ndarray:
 
 def _property(node: XNode):
     tag = node.tag
+    if tag == "spectrum" and "type" in node.attrs:
+        return _spectrum_plugin(node)
     if tag == "transform":
         return transform(node)
     if tag in ("point", "vector"):
@@ -192,7 +228,7 @@ def _property(node: XNode):
         return v
     if tag == "spectrum":
         if ":" in value:
-            raise ImportRefused(f"{node.label()}: a sampled spectrum (wavelength:value pairs) is not supported; give rgb or one value")
+            return _spectrum_pairs(value, node)
         v = floats(value, node)
         if len(v) != 1:
             raise ImportRefused(f"{node.label()}: a spectrum value is one number (or wavelength:value pairs)")

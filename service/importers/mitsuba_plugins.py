@@ -24,9 +24,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..scene.conductor_presets import PRESETS
+from ..scene.conductor_presets import conductor_preset, names
+from ..scene.materials import ALPHA_MIN
 from .errors import ImportRefused
-from .mitsuba_objects import Obj
+from ..scene.spectra import _tables as spectra_tables
+from ..scene.spectra import blackbody_rgb, emission_spectrum_rgb, planck, reflectance_spectrum_rgb
+from .mitsuba_objects import Obj, Spectrum
 
 # Mitsuba's named indices of refraction (src/core/... ior table).
 IOR = {
@@ -76,14 +79,52 @@ def ior(obj: Obj, name: str, default: str) -> float:
     return float(value)
 
 
-def rgb(obj: Obj, name: str, default: float) -> list[float]:
+EMISSIVE = ("radiance", "intensity", "irradiance")  # the properties that hold emitted light (the rest: reflectances)
+
+
+def rgb(obj: Obj, name: str, default: float, ctx: Context | None = None) -> list[float]:
+    """An RGB triple of an ``rgb``, one-value ``spectrum`` or ``float``; a sampled or blackbody spectrum
+    converted by `service.scene.spectra` (as an emission for radiance/intensity/irradiance, else as a reflectance)."""
     value = obj.get(name, None, ("rgb", "spectrum", "float"))
     if value is None:
         tex = obj.child("texture", name)
         if tex is not None:
             raise ImportRefused(f"{tex.label()}: a texture is not supported for '{name}' of {obj.label()}")
         return [default] * 3
+    if isinstance(value, Spectrum):
+        return _spectrum_rgb(obj, name, value, ctx)
     return [float(value)] * 3 if isinstance(value, float) else [float(v) for v in value]
+
+
+def _spectrum_rgb(obj: Obj, name: str, value: Spectrum, ctx: Context | None) -> list[float]:
+    where = f"'{name}' of {obj.label()}"
+    try:
+        if value.kelvin is not None:
+            if name not in EMISSIVE:
+                raise ImportRefused(f"{where}: a blackbody spectrum is an emission (radiance, intensity or irradiance)")
+            out = blackbody_rgb(value.kelvin, mitsuba_blackbody_luminance(value.kelvin))
+        elif name in ("eta", "k"):
+            raise ImportRefused(f"{where}: a sampled spectrum is not supported for a complex index (give rgb, or a material preset)")
+        elif name in EMISSIVE:
+            out = emission_spectrum_rgb(value.samples)
+        else:
+            out = reflectance_spectrum_rgb(value.samples)
+    except ValueError as e:
+        raise ImportRefused(f"{where}: {e}") from None
+    if ctx is not None:
+        ctx.warn(
+            obj,
+            f"the spectrum of '{name}' converted to linear sRGB {[round(c, 5) for c in out]} once (CIE 1931 2°, "
+            "service.scene.spectra); Mitsuba's spectral variants render it per wavelength",
+        )
+    return list(out)
+
+
+def mitsuba_blackbody_luminance(kelvin: float) -> float:
+    """The luminance Y of Mitsuba 3's ``blackbody`` spectrum: Planck's law per nanometre (its 1e-9 factor),
+    0 outside 360–830 nm, Y = ∫B·ȳ dλ / ∫ȳ dλ (what its spectral film integrates)."""
+    lam, cmfs, _ = spectra_tables()
+    return float(planck(lam, kelvin) * 1e-9 @ cmfs[:, 1] / cmfs[:, 1].sum())
 
 
 def reflectance(obj: Obj, name: str, default: float, ctx: Context):
@@ -91,7 +132,7 @@ def reflectance(obj: Obj, name: str, default: float, ctx: Context):
     tex = obj.child("texture", name)
     if tex is not None:
         return texture(tex, ctx)
-    return [min(max(v, 0.0), 1.0) for v in rgb(obj, name, default)]
+    return [min(max(v, 0.0), 1.0) for v in rgb(obj, name, default, ctx)]
 
 
 # -- textures --------------------------------------------------------------------------------
@@ -117,46 +158,147 @@ def texture(obj: Obj, ctx: Context) -> dict:
             ctx.warn(obj, f"wrap_mode {obj.get('wrap_mode')} rendered as repeat")
         return out
     if obj.type == "checkerboard":
-        color0 = [min(max(v, 0.0), 1.0) for v in rgb(obj, "color0", 0.4)]
-        color1 = [min(max(v, 0.0), 1.0) for v in rgb(obj, "color1", 0.2)]
+        color0 = [min(max(v, 0.0), 1.0) for v in rgb(obj, "color0", 0.4, ctx)]
+        color1 = [min(max(v, 0.0), 1.0) for v in rgb(obj, "color1", 0.2, ctx)]
         return {"type": "checkerboard", "color0": color0, "color1": color1, "checks": [2, 2], "scale": _uv_scale(obj, ctx)}
     raise ImportRefused(f"{obj.label()}: the texture plugin '{obj.type}' is not supported (bitmap, checkerboard)")
 
 
 # -- BSDFs -------------------------------------------------------------------------------------
-def _conductor(obj: Obj, ctx: Context) -> dict:
-    tint = [min(max(v, 0.0), 1.0) for v in rgb(obj, "specular_reflectance", 1.0)]
+def _tint(obj: Obj, name: str, ctx: Context) -> list[float]:
+    return [min(max(v, 0.0), 1.0) for v in rgb(obj, name, 1.0, ctx)]
+
+
+def _fresnel(obj: Obj, ctx: Context) -> dict | None:
+    """A conductor's index: ``{"material": preset}`` or ``{"eta", "k"}``; None: Mitsuba's ``none`` (F = 1)."""
     preset = obj.get("material", None, ("string",))
-    if preset is not None and preset != "none":
-        if preset not in PRESETS:
-            raise ImportRefused(f"{obj.label()}: material '{preset}' is not a known conductor (e.g. Au, Ag, Cu, Al)")
-        eta, k = list(PRESETS[preset][0]), list(PRESETS[preset][1])
-    elif "eta" in obj.props or "k" in obj.props:
-        eta, k = rgb(obj, "eta", 0.0), rgb(obj, "k", 1.0)
-    else:
+    if "eta" in obj.props or "k" in obj.props:
+        eta, k = rgb(obj, "eta", 0.0, ctx), rgb(obj, "k", 1.0, ctx)
+        if min(eta) <= 0.0:
+            ctx.warn(obj, f"eta {list(eta)} has a component <= 0; clamped to 1e-4")
+        return {"eta": [max(float(v), 1e-4) for v in eta], "k": [float(v) for v in k]}
+    if preset is None or preset == "none":
+        return None
+    try:
+        conductor_preset(preset)
+    except KeyError:
+        raise ImportRefused(f"{obj.label()}: material '{preset}' is not a known conductor (one of {', '.join(names())})") from None
+    return {"material": preset}
+
+
+def _conductor(obj: Obj, ctx: Context) -> dict:
+    tint = _tint(obj, "specular_reflectance", ctx)
+    index = _fresnel(obj, ctx)
+    if index is None:
         return {"type": "mirror", "reflectance": tint}  # Mitsuba's conductor without a material: a perfect mirror
-    if min(eta) <= 0.0:
-        ctx.warn(obj, f"eta {list(eta)} has a component <= 0; clamped to 1e-4")
-    return {"type": "conductor", "eta": [max(float(v), 1e-4) for v in eta], "k": [float(v) for v in k], "tint": tint}
+    if "material" in index:
+        eta, k = conductor_preset(index["material"])
+        index = {"eta": list(eta), "k": list(k)}
+    return {"type": "conductor", **index, "tint": tint}
+
+
+def _roughness(obj: Obj, ctx: Context) -> dict | None:
+    """The GGX roughness fields of a rough plugin (``alpha`` or ``alpha_u``/``alpha_v``); None: smooth (alpha < 1e-4)."""
+    distribution = obj.get("distribution", "beckmann", ("string",))
+    if distribution != "ggx":
+        ctx.warn(obj, f"the {distribution} distribution rendered as GGX with the same alpha (clfarm's microfacets are GGX)")
+    if "alpha_u" in obj.props or "alpha_v" in obj.props:
+        au, av = obj.number("alpha_u", 0.1), obj.number("alpha_v", 0.1)
+        if obj.children_of("texture"):
+            raise ImportRefused(f"{obj.label()}: a textured roughness is not supported")
+        ctx.warn(obj, "anisotropic: alpha_u runs along clfarm's shading tangent (which follows the normal), not Mitsuba's dp/du")
+        alphas = {"alpha_u": min(max(au, ALPHA_MIN), 1.0), "alpha_v": min(max(av, ALPHA_MIN), 1.0)}
+        return alphas if max(au, av) >= ALPHA_MIN else None
+    if obj.child("texture", "alpha") is not None:
+        raise ImportRefused(f"{obj.child('texture', 'alpha').label()}: a textured alpha is not supported")  # type: ignore[union-attr]
+    alpha = obj.number("alpha", 0.1)
+    if alpha > 1.0:
+        ctx.warn(obj, f"alpha {alpha:g} clamped to 1 (clfarm's largest)")
+    if alpha < ALPHA_MIN:
+        return None
+    return {"alpha": min(alpha, 1.0)}
+
+
+def _rough_conductor(obj: Obj, ctx: Context) -> dict:
+    rough = _roughness(obj, ctx)
+    if rough is None:
+        ctx.warn(obj, "alpha below 1e-4: rendered as the smooth conductor")
+        return _conductor(obj, ctx)
+    index = _fresnel(obj, ctx)
+    if index is None:
+        index = {"base_color": [1.0, 1.0, 1.0]}  # Mitsuba's material "none": F = 1 at every angle (Schlick with F0 = 1)
+    return {"type": "rough_conductor", **rough, **index, "specular_reflectance": _tint(obj, "specular_reflectance", ctx)}
+
+
+def _iors(obj: Obj, int_default: str, ext_default: str) -> dict:
+    int_ior, ext_ior = ior(obj, "int_ior", int_default), ior(obj, "ext_ior", ext_default)
+    if abs(int_ior / ext_ior - 1.0) < 1e-4:
+        raise ImportRefused(f"{obj.label()}: int_ior / ext_ior = {int_ior / ext_ior:g}; an index-matched surface is invisible")
+    for name, v in (("int_ior", int_ior), ("ext_ior", ext_ior)):
+        if not 1.0 <= v <= 10.0:
+            raise ImportRefused(f"{obj.label()}: {name} {v:g} must lie in [1, 10]")
+    return {"int_ior": int_ior, "ext_ior": ext_ior}
 
 
 def _dielectric(obj: Obj, ctx: Context) -> dict:
     eta = ior(obj, "int_ior", "bk7") / ior(obj, "ext_ior", "air")
     if eta <= 1.0:
         raise ImportRefused(f"{obj.label()}: int_ior / ext_ior = {eta:g}; clfarm's dielectric needs it > 1")
-    refl, trans = rgb(obj, "specular_reflectance", 1.0), rgb(obj, "specular_transmittance", 1.0)
+    refl, trans = rgb(obj, "specular_reflectance", 1.0, ctx), rgb(obj, "specular_transmittance", 1.0, ctx)
     if refl != trans:
         ctx.warn(obj, "specular_reflectance and specular_transmittance differ; both rendered as specular_transmittance")
     return {"type": "dielectric", "ior": min(eta, 10.0), "tint": [min(max(v, 0.0), 1.0) for v in trans]}
 
 
-def _plastic(obj: Obj, ctx: Context, exponent: float) -> dict:
+def _rough_dielectric(obj: Obj, ctx: Context) -> dict:
+    rough = _roughness(obj, ctx)
+    if rough is None:
+        ctx.warn(obj, "alpha below 1e-4: rendered as the smooth dielectric")
+        return _dielectric(obj, ctx)
+    return {
+        "type": "rough_dielectric",
+        **rough,
+        **_iors(obj, "bk7", "air"),
+        "specular_reflectance": _tint(obj, "specular_reflectance", ctx),
+        "specular_transmittance": _tint(obj, "specular_transmittance", ctx),
+    }
+
+
+def _thin_dielectric(obj: Obj, ctx: Context) -> dict:
+    return {
+        "type": "thin_dielectric",
+        **_iors(obj, "bk7", "air"),
+        "specular_reflectance": _tint(obj, "specular_reflectance", ctx),
+        "specular_transmittance": _tint(obj, "specular_transmittance", ctx),
+    }
+
+
+def _textured_plastic(obj: Obj, kd: dict, alpha: float, ctx: Context) -> dict:
+    """A plastic with a textured diffuse_reflectance: rough_plastic takes no texture, so the old Blinn-Phong stand-in."""
     eta = ior(obj, "int_ior", "polypropylene") / ior(obj, "ext_ior", "air")
     f0 = ((eta - 1.0) / (eta + 1.0)) ** 2
-    kd = reflectance(obj, "diffuse_reflectance", 0.5, ctx)
-    if isinstance(kd, list):
-        kd = [v * (1.0 - f0) for v in kd]
+    exponent = float(min(max(2.0 / max(alpha * alpha, 1e-6) - 2.0, 1.0), 1.0e5))
+    ctx.warn(obj, f"textured diffuse_reflectance: approximated by blinn_phong (ks {f0:.4g}, exponent {exponent:.4g}; rough_plastic takes no texture)")
     return {"type": "blinn_phong", "kd": kd, "ks": [f0] * 3, "exponent": exponent, "two_sided": False}
+
+
+def _plastic(obj: Obj, ctx: Context, smooth: bool) -> dict:
+    kd = reflectance(obj, "diffuse_reflectance", 0.5, ctx)
+    if smooth:
+        rough: dict | None = {"alpha": ALPHA_MIN}
+        ctx.warn(obj, f"the smooth coat rendered as a GGX coat of alpha {ALPHA_MIN:g} (clfarm's plastic is rough_plastic only)")
+    else:
+        rough = _roughness(obj, ctx)
+        if rough is None:
+            ctx.warn(obj, f"alpha below 1e-4 raised to {ALPHA_MIN:g}")
+            rough = {"alpha": ALPHA_MIN}
+    if isinstance(kd, dict):
+        return _textured_plastic(obj, kd, float(rough.get("alpha", rough.get("alpha_u", 0.1))), ctx)
+    out = {"type": "rough_plastic", **rough, "diffuse_reflectance": kd, "specular_reflectance": _tint(obj, "specular_reflectance", ctx)}
+    out.update(_iors(obj, "polypropylene", "air"))
+    if obj.get("nonlinear", False, ("boolean",)):
+        out["nonlinear"] = True
+    return out
 
 
 def _nested(obj: Obj) -> Obj:
@@ -166,39 +308,44 @@ def _nested(obj: Obj) -> Obj:
     return inner[0]
 
 
+WRAPPABLE = ("rough_conductor", "rough_plastic", "gltf_pbr")  # clfarm's two_sided wraps these; diffuse/blinn_phong have a flag
+
+
+def _two_sided(obj: Obj, ctx: Context) -> dict:
+    inner = obj.children_of("bsdf")
+    if len(inner) == 2:
+        ctx.warn(obj, "a different BSDF on each side: the front one is used on both")
+    if not inner:
+        raise ImportRefused(f"{obj.label()}: needs a nested <bsdf>")
+    m = bsdf(inner[0], ctx)
+    if "two_sided" in m:
+        m["two_sided"] = True
+    elif m["type"] in WRAPPABLE:
+        m = {"type": "two_sided", "bsdf": m}
+    elif m["type"] in ("conductor", "mirror"):
+        ctx.warn(obj, f"around a smooth {m['type']}: clfarm's {m['type']} is rendered as it is (no two-sided wrapper for it)")
+    return m
+
+
 def bsdf(obj: Obj, ctx: Context) -> dict:
     """The clfarm material of a Mitsuba BSDF."""
     t = obj.type
     if t == "diffuse":
         return {"type": "diffuse", "reflectance": reflectance(obj, "reflectance", 0.5, ctx), "two_sided": False}
     if t == "twosided":
-        inner = obj.children_of("bsdf")
-        if len(inner) == 2:
-            ctx.warn(obj, "a different BSDF on each side: the front one is used on both")
-        if not inner:
-            raise ImportRefused(f"{obj.label()}: needs a nested <bsdf>")
-        m = bsdf(inner[0], ctx)
-        if "two_sided" in m:
-            m["two_sided"] = True
-        return m
-    if t in ("conductor", "roughconductor"):
-        if t == "roughconductor":
-            ctx.warn(obj, f"rendered as a smooth conductor; roughness (alpha {obj.number('alpha', 0.1):g}) dropped")
+        return _two_sided(obj, ctx)
+    if t == "conductor":
         return _conductor(obj, ctx)
-    if t in ("dielectric", "roughdielectric", "thindielectric"):
-        if t == "roughdielectric":
-            ctx.warn(obj, f"rendered as a smooth dielectric; roughness (alpha {obj.number('alpha', 0.1):g}) dropped")
-        if t == "thindielectric":
-            ctx.warn(obj, "rendered as a solid dielectric interface (a thin sheet's two interfaces are not supported yet)")
+    if t == "roughconductor":
+        return _rough_conductor(obj, ctx)
+    if t == "dielectric":
         return _dielectric(obj, ctx)
-    if t == "plastic":
-        ctx.warn(obj, "approximated by a near-specular blinn_phong (exponent 1e5) over the diffuse reflectance")
-        return _plastic(obj, ctx, 1.0e5)
-    if t == "roughplastic":
-        alpha = obj.number("alpha", 0.1)
-        exponent = float(min(max(2.0 / max(alpha * alpha, 1e-6) - 2.0, 1.0), 1.0e5))
-        ctx.warn(obj, f"approximated by blinn_phong (exponent {exponent:.4g} from alpha {alpha:g})")
-        return _plastic(obj, ctx, exponent)
+    if t == "roughdielectric":
+        return _rough_dielectric(obj, ctx)
+    if t == "thindielectric":
+        return _thin_dielectric(obj, ctx)
+    if t in ("plastic", "roughplastic"):
+        return _plastic(obj, ctx, smooth=t == "plastic")
     if t in ("normalmap", "bumpmap", "mask"):
         ctx.warn(obj, f"the {t} dropped; the nested BSDF rendered as is")
         return bsdf(_nested(obj), ctx)
