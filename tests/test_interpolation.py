@@ -18,11 +18,13 @@ VALUES = RNG.normal(size=(len(TIMES), 3))
 
 @pytest.mark.parametrize("mode", ip.MODES)
 def test_every_mode_gives_each_keys_value_bit_for_bit_and_holds_outside_the_keys(mode):
-    out = ip.interpolate(mode, TIMES, VALUES, TIMES)
+    kw = {"in_tangents": 0.3 * VALUES, "out_tangents": -VALUES} if mode == "hermite" else {}
+    one = {k: v[:1] for k, v in kw.items()}
+    out = ip.interpolate(mode, TIMES, VALUES, TIMES, **kw)
     assert np.array_equal(out, VALUES)
-    assert np.array_equal(ip.interpolate(mode, TIMES, VALUES, [-5.0, 0.999])[0], VALUES[0])
-    assert np.array_equal(ip.interpolate(mode, TIMES, VALUES, [12.001, 99.0]), np.stack([VALUES[-1]] * 2))
-    assert np.array_equal(ip.interpolate(mode, [3.0], VALUES[:1], [0.0, 3.0, 9.0]), np.stack([VALUES[0]] * 3))
+    assert np.array_equal(ip.interpolate(mode, TIMES, VALUES, [-5.0, 0.999], **kw)[0], VALUES[0])
+    assert np.array_equal(ip.interpolate(mode, TIMES, VALUES, [12.001, 99.0], **kw), np.stack([VALUES[-1]] * 2))
+    assert np.array_equal(ip.interpolate(mode, [3.0], VALUES[:1], [0.0, 3.0, 9.0], **one), np.stack([VALUES[0]] * 3))
 
 
 def test_step_holds_the_last_key_at_or_before_t():
@@ -161,3 +163,31 @@ def test_slerp_keys_interpolates_rotations_between_keys_and_holds_under_step():
     np.testing.assert_allclose(angles, [45, 95, 100], atol=1e-9)
     held = ip.slerp_keys([0, 10, 20], qs, [5.0, 15.0], hold=True)
     np.testing.assert_allclose(Rotation.from_quat(held).as_euler("yxz", degrees=True)[:, 0], [0, 90], atol=1e-9)
+
+
+def test_hermite_reproduces_a_cubic_from_its_values_and_derivatives():
+    """A cubic sampled with its exact derivative as both tangents is the cubic itself, between and at the keys."""
+    c = np.array([0.3, -1.2, 0.45, 0.07])  # f(t) = c0 + c1 t + c2 t² + c3 t³
+    keys = np.array([0.0, 0.7, 2.0, 2.5])
+    f = np.polynomial.polynomial.polyval(keys, c)[:, None]
+    df = np.polynomial.polynomial.polyval(keys, np.polynomial.polynomial.polyder(c))[:, None]
+    ts = np.linspace(0.0, 2.5, 41)
+    got = ip.hermite(keys, f, df, df, ts)[:, 0]
+    np.testing.assert_allclose(got, np.polynomial.polynomial.polyval(ts, c), rtol=0, atol=1e-12)
+
+
+def test_hermite_with_broken_tangents_is_the_bezier_of_its_segment():
+    """Distinct in- and out-tangents (glTF's CUBICSPLINE): each segment is the Bézier curve with control
+    points p_i, p_i + h·b_i/3, p_{i+1} − h·a_{i+1}/3, p_{i+1} (de Casteljau, written independently)."""
+    keys = np.array([1.0, 2.5, 4.0])
+    p = RNG.normal(size=(3, 2))
+    a, b = RNG.normal(size=(3, 2)), RNG.normal(size=(3, 2))
+    for i, u in [(0, 0.25), (0, 0.5), (1, 0.1), (1, 0.9)]:
+        h = keys[i + 1] - keys[i]
+        ctrl = [p[i], p[i] + h * b[i] / 3, p[i + 1] - h * a[i + 1] / 3, p[i + 1]]
+        while len(ctrl) > 1:
+            ctrl = [(1 - u) * ctrl[k] + u * ctrl[k + 1] for k in range(len(ctrl) - 1)]
+        t = keys[i] + u * h
+        np.testing.assert_allclose(ip.interpolate("hermite", keys, p, [t], in_tangents=a, out_tangents=b)[0], ctrl[0], atol=1e-12)
+    with pytest.raises(ValueError, match="in_tangent"):
+        ip.interpolate("hermite", keys, p, [1.5])

@@ -65,7 +65,7 @@ from .limits import limits_of
 from .transforms import Row4, _invertible_affine
 from .types import ContractModel, Vec3, broadcast_scalar
 
-Interpolation = Literal["step", "linear", "cubic", "catmull_rom"]
+Interpolation = Literal["step", "linear", "cubic", "catmull_rom", "hermite"]
 assert tuple(Interpolation.__args__) == MODES  # type: ignore[attr-defined]
 
 
@@ -116,6 +116,16 @@ class TransformKey(ContractModel):
 Vector = Annotated[list[float], Field(min_length=2, max_length=16), AfterValidator(_finite)]
 
 
+class TransformTangent(ContractModel):
+    """A transform key's tangent under ``hermite``: the rate of change of each part, per frame (none: 0)."""
+
+    translate: Annotated[Vec3, AfterValidator(_finite)] | None = Field(default=None, description="d translate / d frame (world units per frame)")
+    rotate: Annotated[tuple[float, float, float, float], AfterValidator(_finite)] | None = Field(
+        default=None, description="d rotate / d frame: the rate of the quaternion's [x, y, z, w] components per frame"
+    )
+    scale: Annotated[Vec3, AfterValidator(_finite)] | None = Field(default=None, description="d scale / d frame, per axis")
+
+
 def _value_kind(v) -> str | None:
     if isinstance(v, bool):
         return None
@@ -123,7 +133,7 @@ def _value_kind(v) -> str | None:
         return "number"
     if isinstance(v, (list, tuple)):
         return "vector"
-    if isinstance(v, (dict, TransformKey)):
+    if isinstance(v, (dict, TransformKey, TransformTangent)):
         return "transform"
     return None
 
@@ -138,6 +148,16 @@ KeyValue = Annotated[
 ]
 
 
+TangentValue = Annotated[
+    Annotated[float, Tag("number")] | Annotated[Vector, Tag("vector")] | Annotated[TransformTangent, Tag("transform")],
+    Discriminator(
+        _value_kind,
+        custom_error_type="key_tangent",
+        custom_error_message="a tangent is a number, a list of numbers, or a transform-tangent object, like the key's value",
+    ),
+]
+
+
 class Key(ContractModel):
     frame: float = Field(
         ge=-1_000_000,
@@ -147,6 +167,14 @@ class Key(ContractModel):
     value: KeyValue = Field(
         description="the target's value at this frame: a number, a list of numbers (a vector or colour), "
         "or for a shape's transform an object of translate/rotate/scale or matrix"
+    )
+    in_tangent: TangentValue | None = Field(
+        default=None,
+        description="hermite tracks only: the value's rate of change (per frame) arriving at this key; "
+        "for a transform an object of translate/rotate/scale rates",
+    )
+    out_tangent: TangentValue | None = Field(
+        default=None, description="hermite tracks only: the value's rate of change (per frame) leaving this key"
     )
 
     def kind(self) -> str:
@@ -163,8 +191,9 @@ class Track(ContractModel):
     interpolation: Interpolation = Field(
         default="linear",
         description="how values between keys are read: `step` (hold the last key), `linear`, `cubic` (natural cubic spline: "
-        "value, first and second derivative continuous) or `catmull_rom` (through the keys, first derivative continuous); "
-        "rotations are slerped (held under `step`)",
+        "value, first and second derivative continuous), `catmull_rom` (through the keys, first derivative continuous) "
+        "or `hermite` (each key's own in_tangent and out_tangent: glTF's CUBICSPLINE); "
+        "rotations are slerped (held under `step`; under `hermite` the quaternion's cubic, normalised)",
     )
     keys: list[Key] = Field(min_length=1, description="the keyframes, in strictly increasing frame order")
 
@@ -184,7 +213,27 @@ class Track(ContractModel):
                 raise ValueError(
                     f"keys[{i}].value: has {len(key.value)} components but keys[0].value has {len(first.value)}"  # type: ignore[arg-type]
                 )
+        self._check_tangents()
         return self
+
+    def _check_tangents(self) -> None:
+        hermite = self.interpolation == "hermite"
+        for i, key in enumerate(self.keys):
+            for name in ("in_tangent", "out_tangent"):
+                tangent = getattr(key, name)
+                if not hermite:
+                    if tangent is not None:
+                        raise ValueError(f"keys[{i}].{name}: only a hermite track takes tangents (this one is {self.interpolation})")
+                    continue
+                if tangent is None:
+                    raise ValueError(f"keys[{i}].{name}: a hermite track needs every key's in_tangent and out_tangent")
+                kind = _value_kind(tangent)
+                if kind != key.kind():
+                    raise ValueError(f"keys[{i}].{name}: is a {kind} but the key's value is a {key.kind()}")
+                if kind == "vector" and len(tangent) != len(key.value):  # type: ignore[arg-type]
+                    raise ValueError(f"keys[{i}].{name}: has {len(tangent)} components, the value {len(key.value)}")  # type: ignore[arg-type]
+                if kind == "transform" and key.value.matrix is not None:  # type: ignore[union-attr]
+                    raise ValueError(f"keys[{i}].value: a hermite track's transform keys are translate/rotate/scale, not a matrix")
 
     def times(self) -> np.ndarray:
         return np.array([k.frame for k in self.keys], dtype=np.float64)

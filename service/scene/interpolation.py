@@ -21,6 +21,12 @@ camera does not fly off when the shot runs past its last key).
   (one-sided at the ends): through every key, the first derivative continuous,
   the second not (it is local: moving one key changes two segments only, where
   the natural spline moves everywhere).
+* ``hermite``      a cubic Hermite segment between each pair of keys with the tangents the keys
+  carry (glTF's CUBICSPLINE sampler): key i's ``out_tangent`` b_i leaves it, key i+1's
+  ``in_tangent`` a_{i+1} arrives; with h = t_{i+1} − t_i,
+  ``p(u) = (2u³ − 3u² + 1)p_i + (u³ − 2u² + u)·h·b_i + (−2u³ + 3u²)p_{i+1} + (u³ − u²)·h·a_{i+1}``
+  (glTF 2.0 specification, appendix C). Tangents are in value units per frame. A rotation
+  under ``hermite`` is this cubic on the quaternion's four components, normalised (glTF's rule), not a slerp.
 * ``slerp``        ``q(u) = sin((1−u)θ)/sin θ · q_0 + sin(uθ)/sin θ · q_1`` with
   ``cos θ = q_0·q_1``, after negating ``q_1`` when the dot product is negative
   (``q`` and ``−q`` are the same rotation: this takes the short way round).
@@ -39,7 +45,7 @@ import math
 
 import numpy as np
 
-MODES = ("step", "linear", "cubic", "catmull_rom")
+MODES = ("step", "linear", "cubic", "catmull_rom", "hermite")
 
 
 # -- locating t among the keys ------------------------------------------------------------------
@@ -171,11 +177,32 @@ def catmull_rom(times, values, ts) -> np.ndarray:
     return _at_keys(x, y, ts, i, u, h00 * y[i] + h10 * h * m[i] + h01 * y[i + 1] + h11 * h * m[i + 1])
 
 
+def hermite(times, values, in_tangents, out_tangents, ts) -> np.ndarray:
+    """The cubic Hermite spline of the keys with their own in- and out-tangents (per unit of time)."""
+    x, y = _rows(times, values)
+    a = np.asarray(in_tangents, dtype=np.float64).reshape(y.shape)
+    b = np.asarray(out_tangents, dtype=np.float64).reshape(y.shape)
+    ts = np.atleast_1d(np.asarray(ts, dtype=np.float64))
+    if len(x) == 1:
+        return np.repeat(y[:1], len(ts), axis=0)
+    i, u = segments(x, ts)
+    h = (x[i + 1] - x[i])[:, None]
+    uu = u[:, None]
+    u2, u3 = uu * uu, uu * uu * uu
+    h00, h10, h01, h11 = 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + uu, -2 * u3 + 3 * u2, u3 - u2
+    return _at_keys(x, y, ts, i, u, h00 * y[i] + h10 * h * b[i] + h01 * y[i + 1] + h11 * h * a[i + 1])
+
+
 _MODES = {"step": step, "linear": linear, "cubic": natural_cubic, "catmull_rom": catmull_rom}
 
 
-def interpolate(mode: str, times, values, ts) -> np.ndarray:
-    """The keys' values at the times ``ts`` (one row each) under ``mode`` (one of `MODES`)."""
+def interpolate(mode: str, times, values, ts, in_tangents=None, out_tangents=None) -> np.ndarray:
+    """The keys' values at the times ``ts`` (one row each) under ``mode`` (one of `MODES`; ``hermite``
+    takes the keys' tangents)."""
+    if mode == "hermite":
+        if in_tangents is None or out_tangents is None:
+            raise ValueError("hermite interpolation needs every key's in_tangent and out_tangent")
+        return hermite(times, values, in_tangents, out_tangents, ts)
     return _MODES[mode](times, values, ts)
 
 

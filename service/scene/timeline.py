@@ -176,10 +176,19 @@ def track_values(track: Track, ts) -> list[Any]:
     times = track.times()
     ts = np.atleast_1d(np.asarray(ts, dtype=np.float64))
     kind = track.keys[0].kind()
+    tangents: dict[str, Any] = {}
+    if track.interpolation == "hermite" and kind != "transform":
+        shape = (lambda v: [v]) if kind == "number" else (lambda v: v)
+        tangents = {
+            "in_tangents": [shape(k.in_tangent) for k in track.keys],
+            "out_tangents": [shape(k.out_tangent) for k in track.keys],
+        }
     if kind == "number":
-        return [float(v[0]) for v in interpolate(track.interpolation, times, [[k.value] for k in track.keys], ts)]
+        return [float(v[0]) for v in interpolate(track.interpolation, times, [[k.value] for k in track.keys], ts, **tangents)]
     if kind == "vector":
-        return [tuple(float(c) for c in v) for v in interpolate(track.interpolation, times, [k.value for k in track.keys], ts)]
+        return [tuple(float(c) for c in v) for v in interpolate(track.interpolation, times, [k.value for k in track.keys], ts, **tangents)]
+    if track.interpolation == "hermite":
+        return _hermite_transforms(track, times, ts)
     parts = [_transform_parts(k.value) for k in track.keys]  # type: ignore[arg-type]
     translate = interpolate(track.interpolation, times, [p[0] for p in parts], ts)
     stretch = interpolate(track.interpolation, times, [p[2].ravel() for p in parts], ts)
@@ -187,6 +196,32 @@ def track_values(track: Track, ts) -> list[Any]:
     out = []
     for t3, q, s9 in zip(translate, rotation, stretch, strict=True):
         m = affine_matrix(t3, q, s9.reshape(3, 3))
+        out.append([{"matrix": tuple(tuple(float(c) for c in row) for row in m)}])
+    return out
+
+
+def _hermite_parts(track: Track, part: str, default: tuple[float, ...]) -> tuple[list, list, list]:
+    """(values, in-tangents, out-tangents) of one part (translate, rotate or scale) of a hermite track's transform keys."""
+    zero = (0.0,) * len(default)
+
+    def rate(t) -> tuple[float, ...]:
+        v = getattr(t, part) if t is not None else None
+        return zero if v is None else tuple(v)
+
+    values = [getattr(k.value, part) or default for k in track.keys]
+    return values, [rate(k.in_tangent) for k in track.keys], [rate(k.out_tangent) for k in track.keys]
+
+
+def _hermite_transforms(track: Track, times: np.ndarray, ts: np.ndarray) -> list[Any]:
+    """A hermite track's transforms: translate and scale by their cubics, the rotation by the cubic of its
+    quaternion's components (as the keys give them), normalised (glTF's CUBICSPLINE rule)."""
+    parts = {}
+    for part, default in (("translate", (0.0, 0.0, 0.0)), ("rotate", (0.0, 0.0, 0.0, 1.0)), ("scale", (1.0, 1.0, 1.0))):
+        values, ins, outs = _hermite_parts(track, part, default)
+        parts[part] = interpolate("hermite", times, values, ts, in_tangents=ins, out_tangents=outs)
+    out = []
+    for t3, q, s3 in zip(parts["translate"], parts["rotate"], parts["scale"], strict=True):
+        m = affine_matrix(t3, normalize_quaternion(q), np.diag(s3))
         out.append([{"matrix": tuple(tuple(float(c) for c in row) for row in m)}])
     return out
 
