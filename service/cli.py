@@ -141,6 +141,7 @@ _RESOLUTION = typer.Option(None, "--resolution", help="importing: the film's WxH
 _CAMERA = typer.Option(None, "--camera", help="importing: the camera (glTF) or sensor id (Mitsuba) to render")
 _INTEGRATOR = typer.Option(None, "--integrator", help="importing: path or photon instead of the file's integrator")
 _DEFINES = typer.Option(None, "-D", help="importing Mitsuba XML: a parameter name=value (repeatable)")
+_FPS = typer.Option(24.0, "--fps", min=0.001, max=1000.0, help="importing a glTF animation: frames per second (second t is frame 1 + t·fps)")
 
 
 @app.command("import")
@@ -154,11 +155,12 @@ def import_file(
     camera: str | None = _CAMERA,
     integrator: str | None = _INTEGRATOR,
     defines: list[str] | None = _DEFINES,
+    fps: float = _FPS,
 ):
     """Convert a glTF 2.0 or Mitsuba 3 scene into a clfarm scene JSON and the files it needs; prints the warnings."""
     from .importers.cli_commands import import_to, options_of
 
-    written = import_to(file, output, options_of(spp, resolution, camera, integrator, defines), _settings(ctx).limits)
+    written = import_to(file, output, options_of(spp, resolution, camera, integrator, defines, fps), _settings(ctx).limits)
     console.print(f"wrote {output} and {len(written) - 1} file(s) beside it")
 
 
@@ -263,6 +265,7 @@ def submit(
     camera: str | None = _CAMERA,
     integrator: str | None = _INTEGRATOR,
     defines: list[str] | None = _DEFINES,
+    fps: float = _FPS,
 ):
     """Upload the files the scene names (meshes, textures, volume grid) and submit it (a .gltf/.glb/.xml is
     imported first); prints the job id."""
@@ -272,7 +275,7 @@ def submit(
     settings = _settings(ctx)
     with _client(settings) as client:
         if format_of(scene) is not None:
-            options = options_of(spp, resolution, camera, integrator, defines)
+            options = options_of(spp, resolution, camera, integrator, defines, fps)
             res = submit_importable(client, scene, options, settings.limits, priority, client_token)
         else:
             res = _submit(settings, client, scene, priority, spp, client_token, allow_outside, no_cache)
@@ -599,12 +602,13 @@ def render(
     camera: str | None = _CAMERA,
     integrator: str | None = _INTEGRATOR,
     defines: list[str] | None = _DEFINES,
+    fps: float = _FPS,
 ):
     """Render a scene to an EXR (a .gltf/.glb/.xml is imported first): through the configured farm, or a temporary local one."""
     from .importers.cli_commands import importable, options_of
 
     settings = _settings(ctx)
-    with importable(scene, options_of(spp, resolution, camera, integrator, defines), settings.limits) as imported:
+    with importable(scene, options_of(spp, resolution, camera, integrator, defines, fps), settings.limits) as imported:
         _render(settings, imported, output, spp, preview, in_process, n_workers, frame, allow_outside)
 
 

@@ -31,8 +31,11 @@ from .sources import FolderSource, confine
 console = Console(stderr=True)
 
 
-def options_of(spp: int | None, resolution: str | None, camera: str | None, integrator: str | None, defines: list[str] | None) -> Options:
+def options_of(
+    spp: int | None, resolution: str | None, camera: str | None, integrator: str | None, defines: list[str] | None, fps: float = 24.0
+) -> Options:
     return Options(
+        fps=fps,
         spp=spp,
         resolution=parse_resolution(resolution) if resolution else None,
         camera=camera,
@@ -108,6 +111,8 @@ def submit_importable(client, scene: Path, options: Options, limits: Limits, pri
         overrides["integrator"] = options.integrator
     if options.defines:
         overrides["defines"] = options.defines
+    if options.fps != 24.0:
+        overrides["fps"] = options.fps
     request = {"import": {"format": fmt, "asset": client.upload_asset(data), "files": files, "name": Path(scene).name}}
     if overrides:
         request["overrides"] = overrides

@@ -50,6 +50,9 @@ class ImportOverrides(BaseModel):
     camera: str | None = Field(default=None, description="the camera (glTF: its or its node's name; Mitsuba: the sensor's id)")
     integrator: Literal["path", "photon"] | None = Field(default=None, description="instead of the file's integrator")
     defines: dict[str, str] = Field(default_factory=dict, description="Mitsuba parameters ($name), as -D name=value")
+    fps: float | None = Field(
+        default=None, gt=0.0, le=1000.0, description="a glTF animation's frames per second, as --fps (default 24: second t is frame 1 + t·fps)"
+    )
 
 
 class ImportRequest(BaseModel):
@@ -57,7 +60,7 @@ class ImportRequest(BaseModel):
 
     model_config = ConfigDict(extra="forbid", populate_by_name=True)
     import_: ImportSpec = Field(alias="import", description="the uploaded scene file and the files it references")
-    overrides: ImportOverrides | None = Field(default=None, description="the CLI's --spp, --resolution, --camera, --integrator, -D")
+    overrides: ImportOverrides | None = Field(default=None, description="the CLI's --spp, --resolution, --camera, --integrator, -D, --fps")
 
 
 _SHA = set("0123456789abcdef")

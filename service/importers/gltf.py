@@ -43,6 +43,7 @@ import pygltflib
 
 from ..scene import Limits
 from .errors import ImportRefused
+from .gltf_animation import AnimationImport
 from .gltf_checks import Layout, accessor_layout, buffer_bytes, data_uri_bytes, decode_accessor, decode_indices, element, integer
 from .gltf_materials import map_material
 from .result import DEFAULT_FILM, Bounds, FileEntry, ImportResult, Options, apply_options, ensure_light, framing_camera
@@ -178,6 +179,9 @@ class _GltfImport:
         self.bounds = Bounds()
         self.buffers: dict[int, bytes] = {}
         self.images: dict[int, str] = {}
+        self.moving: set[int] = set()  # nodes whose world matrix is animated
+        self.camera_node: int | None = None
+        self.light_nodes: set[int] = set()
 
     def run(self) -> ImportResult:
         _check_header(self.doc)
@@ -186,21 +190,41 @@ class _GltfImport:
             if name not in SUPPORTED_EXTENSIONS:
                 self.warnings.append(f"extensionsUsed[{i}]: the optional extension '{name}' is not supported; ignored")
         nodes = walk_nodes(self.doc)
+        parents = parent_map(self.doc, nodes)
+        rest = dict(nodes)
         plan = self._plan(nodes)  # every check before any decoding
-        for layout in {lay.buffer for item in plan for lay in item[3].values() if lay is not None} - {None}:
+        animation = AnimationImport(self.doc, self.limits, self.options.fps, self.warnings, lambda lay: decode_accessor(lay, self.buffers))
+        animation.check(set(rest))
+        used = {lay.buffer for item in plan for lay in item[3].values() if lay is not None} | animation.buffers()
+        for layout in used - {None}:
             self.buffers[layout] = buffer_bytes(self.doc, layout, self.blob, self.source.read)
+        animation.read()
+        self.moving = animation.moving(parents)
         materials: dict[str, dict] = {}
         mapped_cache: dict = {}
         shapes = []
+        shape_nodes = []
         for node_index, world, where, layouts, prim in plan:
             shape = self._shape(node_index, world, where, layouts, prim, materials, mapped_cache)
             if shape is not None:
                 shapes.append(shape)
+                shape_nodes.append(node_index)
         scene: dict = {"name": self._name(), "materials": materials, "shapes": shapes, "lights": []}
         camera, film = self._camera(nodes)
         scene["camera"], scene["film"] = camera, film
         scene["lights"] = self._lights(nodes)
         scene["integrator"] = {"type": "path", "spp": 64, "max_depth": 8}
+        tracks = [
+            animation.transform_track(node, parents, rest, f"shapes[{i}].transform")
+            for i, node in enumerate(shape_nodes)
+            if node in self.moving
+        ]
+        if self.camera_node is not None and self.camera_node in self.moving:
+            tracks += animation.camera_tracks(self.camera_node, parents, rest)
+        for node in sorted(self.light_nodes & self.moving):
+            self.warnings.append(f"nodes[{node}]: an animated light is rendered at its rest pose (light tracks are not imported)")
+        if tracks:
+            scene["animation"] = animation.animation_block(tracks)
         ensure_light(scene, self.warnings, self.label)
         apply_options(scene, self.options, self.warnings)
         return ImportResult(scene=scene, files=self.files, warnings=self.warnings)
@@ -305,9 +329,15 @@ class _GltfImport:
         if not np.all(np.isfinite(p_world)) or np.abs(p_world).max() > bound:
             raise ImportRefused(f"{where}.attributes.POSITION: world-space positions are beyond the limit max_coordinate={bound}")
         self.bounds.add(p_world)
-        shape: dict = {"type": "mesh", "name": f"nodes[{node_index}] {where}", "vertices": p_world.tolist(), "indices": tris.tolist()}
+        moving = node_index in self.moving  # object space, placed by a transform that its track animates
+        shape: dict = {"type": "mesh", "name": f"nodes[{node_index}] {where}", "vertices": (pos if moving else p_world).tolist()}
+        shape["indices"] = tris.tolist()
+        if moving:
+            shape["transform"] = [{"matrix": world.tolist()}]
         if "NORMAL" in layouts:
-            n = decode_accessor(layouts["NORMAL"], self.buffers) @ np.linalg.inv(world[:3, :3])
+            n = decode_accessor(layouts["NORMAL"], self.buffers)
+            if not moving:
+                n = n @ np.linalg.inv(world[:3, :3])
             length = np.linalg.norm(n, axis=1, keepdims=True)
             shape["normals"] = np.where(length > 1e-20, n / np.maximum(length, 1e-30), [0.0, 0.0, 1.0]).tolist()
         mat_index = prim.get("material")
@@ -423,6 +453,7 @@ class _GltfImport:
             self.warnings.append(f"{self.label} has no camera: added one that frames the whole scene")
             return framing_camera(self.bounds, width, height), film
         node_index, world, cam_index, cam, _ = chosen
+        self.camera_node = node_index
         where = f"cameras[{cam_index}]"
         kind = cam.get("type")
         eye = world[:3, 3]
@@ -478,6 +509,7 @@ class _GltfImport:
             if not isinstance(index, int) or not 0 <= index < len(table) or not isinstance(table[index], dict):
                 raise ImportRefused(f"nodes[{node_index}].extensions.KHR_lights_punctual.light: {index!r} is not a light's index")
             light = table[index]
+            self.light_nodes.add(node_index)
             color = np.asarray(light.get("color", [1.0, 1.0, 1.0]), dtype=np.float64)[:3]
             intensity = float(light.get("intensity", 1.0))
             radiometric = (np.clip(color, 0.0, None) * max(intensity, 0.0) / LUMENS_PER_WATT).tolist()
@@ -515,6 +547,17 @@ class _GltfImport:
         )
         return {"type": "spot", "position": position.tolist(), "direction": axis.tolist(), "intensity": intensity,
                 "cutoff_angle": cutoff, "beam_width": beam}
+
+
+def parent_map(doc: dict, nodes: list[tuple[int, np.ndarray]]) -> dict[int, int | None]:
+    """Each drawn node's parent (None for a root); `walk_nodes` has refused cycles and second parents."""
+    drawn = {index for index, _ in nodes}
+    parents: dict[int, int | None] = dict.fromkeys(drawn)
+    for index in drawn:
+        for child in doc["nodes"][index].get("children") or []:
+            if child in drawn:
+                parents[child] = index
+    return parents
 
 
 def triangulate(idx: np.ndarray, mode: int) -> np.ndarray:

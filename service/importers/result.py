@@ -35,6 +35,7 @@ class Options:
     camera: str | None = None
     integrator: str | None = None
     defines: dict[str, str] = field(default_factory=dict)
+    fps: float = 24.0  # a glTF animation's frames per second (seconds → frames)
 
     @classmethod
     def from_overrides(cls, overrides: dict | None, where: str = "overrides") -> Options:
@@ -42,7 +43,7 @@ class Options:
         o = overrides or {}
         if not isinstance(o, dict):
             raise ImportRefused(f"{where}: must be an object")
-        known = {"spp", "resolution", "camera", "integrator", "defines"}
+        known = {"spp", "resolution", "camera", "integrator", "defines", "fps"}
         for k in o:
             if k not in known:
                 raise ImportRefused(f"{where}.{k}: unknown override (known: {', '.join(sorted(known))})")
@@ -64,7 +65,10 @@ class Options:
         defines = o.get("defines") or {}
         if not isinstance(defines, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in defines.items()):
             raise ImportRefused(f"{where}.defines: must be an object of strings (Mitsuba's -D name=value)")
-        return cls(spp=spp, resolution=res, camera=cam, integrator=integ, defines=dict(defines))
+        fps = 24.0 if o.get("fps") is None else o["fps"]
+        if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not 0.0 < fps <= 1000.0:
+            raise ImportRefused(f"{where}.fps: must be a number in (0, 1000] (frames per second of a glTF animation)")
+        return cls(spp=spp, resolution=res, camera=cam, integrator=integ, defines=dict(defines), fps=float(fps))
 
 
 def parse_resolution(text: str, where: str = "--resolution") -> tuple[int, int]:
