@@ -3847,6 +3847,35 @@ components:
             type: array
           - $ref: '#/components/schemas/TransformKey'
           title: Value
+        in_tangent:
+          anyOf:
+          - oneOf:
+            - type: number
+            - items:
+                type: number
+              maxItems: 16
+              minItems: 2
+              type: array
+            - $ref: '#/components/schemas/TransformTangent'
+          - type: 'null'
+          default: null
+          description: 'hermite tracks only: the value''s rate of change (per frame) arriving at this key; for a transform
+            an object of translate/rotate/scale rates'
+          title: In Tangent
+        out_tangent:
+          anyOf:
+          - oneOf:
+            - type: number
+            - items:
+                type: number
+              maxItems: 16
+              minItems: 2
+              type: array
+            - $ref: '#/components/schemas/TransformTangent'
+          - type: 'null'
+          default: null
+          description: 'hermite tracks only: the value''s rate of change (per frame) leaving this key'
+          title: Out Tangent
       required:
       - frame
       - value
@@ -5771,13 +5800,15 @@ components:
         interpolation:
           default: linear
           description: 'how values between keys are read: `step` (hold the last key), `linear`, `cubic` (natural cubic spline:
-            value, first and second derivative continuous) or `catmull_rom` (through the keys, first derivative continuous);
-            rotations are slerped (held under `step`)'
+            value, first and second derivative continuous), `catmull_rom` (through the keys, first derivative continuous)
+            or `hermite` (each key''s own in_tangent and out_tangent: glTF''s CUBICSPLINE); rotations are slerped (held under
+            `step`; under `hermite` the quaternion''s cubic, normalised)'
           enum:
           - step
           - linear
           - cubic
           - catmull_rom
+          - hermite
           title: Interpolation
           type: string
         keys:
@@ -5880,6 +5911,52 @@ components:
             decomposition)'
           title: Matrix
       title: TransformKey
+      type: object
+    TransformTangent:
+      additionalProperties: false
+      description: 'A transform key''s tangent under ``hermite``: the rate of change of each part, per frame (none: 0).'
+      properties:
+        translate:
+          anyOf:
+          - maxItems: 3
+            minItems: 3
+            prefixItems:
+            - type: number
+            - type: number
+            - type: number
+            type: array
+          - type: 'null'
+          default: null
+          description: d translate / d frame (world units per frame)
+          title: Translate
+        rotate:
+          anyOf:
+          - maxItems: 4
+            minItems: 4
+            prefixItems:
+            - type: number
+            - type: number
+            - type: number
+            - type: number
+            type: array
+          - type: 'null'
+          default: null
+          description: 'd rotate / d frame: the rate of the quaternion''s [x, y, z, w] components per frame'
+          title: Rotate
+        scale:
+          anyOf:
+          - maxItems: 3
+            minItems: 3
+            prefixItems:
+            - type: number
+            - type: number
+            - type: number
+            type: array
+          - type: 'null'
+          default: null
+          description: d scale / d frame, per axis
+          title: Scale
+      title: TransformTangent
       type: object
     Translate:
       additionalProperties: false
@@ -6279,6 +6356,15 @@ components:
           description: Mitsuba parameters ($name), as -D name=value
           title: Defines
           type: object
+        fps:
+          anyOf:
+          - exclusiveMinimum: 0.0
+            maximum: 1000.0
+            type: number
+          - type: 'null'
+          default: null
+          description: 'a glTF animation''s frames per second, as --fps (default 24: second t is frame 1 + t·fps)'
+          title: Fps
       title: ImportOverrides
       type: object
     ImportSpec:
@@ -6327,7 +6413,7 @@ components:
           - $ref: '#/components/schemas/ImportOverrides'
           - type: 'null'
           default: null
-          description: the CLI's --spp, --resolution, --camera, --integrator, -D
+          description: the CLI's --spp, --resolution, --camera, --integrator, -D, --fps
       required:
       - import
       title: ImportRequest

@@ -141,7 +141,9 @@ _RESOLUTION = typer.Option(None, "--resolution", help="importing: the film's WxH
 _CAMERA = typer.Option(None, "--camera", help="importing: the camera (glTF) or sensor id (Mitsuba) to render")
 _INTEGRATOR = typer.Option(None, "--integrator", help="importing: path or photon instead of the file's integrator")
 _DEFINES = typer.Option(None, "-D", help="importing Mitsuba XML: a parameter name=value (repeatable)")
-_FPS = typer.Option(24.0, "--fps", min=0.001, max=1000.0, help="importing a glTF animation: frames per second (second t is frame 1 + t·fps)")
+_FPS = typer.Option(
+    24.0, "--fps", min=0.001, max=1000.0, help="importing a glTF animation: frames per second (second t is frame 1 + t·fps)"
+)
 
 
 @app.command("import")

@@ -66,7 +66,12 @@ def test_strips_fans_non_indexed_and_the_default_material(tmp_path):
     assert strip_shape["indices"] == [[0, 1, 2], [2, 1, 3], [2, 3, 4]]  # every other triangle turned to keep the winding
     assert fan_shape["indices"] == [[0, 1, 2], [0, 2, 3]]
     assert strip_shape["material"] == fan_shape["material"] == "gltf-default"
-    assert result.scene["materials"]["gltf-default"] == {"type": "gltf_pbr", "base_color": [1.0, 1.0, 1.0], "metallic": 1.0, "roughness": 1.0}
+    assert result.scene["materials"]["gltf-default"] == {
+        "type": "gltf_pbr",
+        "base_color": [1.0, 1.0, 1.0],
+        "metallic": 1.0,
+        "roughness": 1.0,
+    }
     assert any("the default material" in w and "doubleSided false" in w for w in result.warnings)
     assert any("no lights" in w for w in result.warnings) and result.scene["lights"][0]["type"] == "environment"
     validate_scene(result.scene)
@@ -102,8 +107,15 @@ def test_cameras_perspective_orthographic_and_choice_by_name(tmp_path):
     assert (result.scene["film"]["width"], result.scene["film"]["height"]) == (960, 480)
     ortho = _import(d, tmp_path, camera="ortho")
     c = ortho.scene["camera"]
-    assert c == {"type": "orthographic", "eye": [0.0, 0.0, 3.0], "target": [0.0, 0.0, 2.0], "up": [0.0, 1.0, 0.0],
-                 "film_height": 2.0, "near": 0.1, "far": 10.0}  # ymag is half the film's height
+    assert c == {
+        "type": "orthographic",
+        "eye": [0.0, 0.0, 3.0],
+        "target": [0.0, 0.0, 2.0],
+        "up": [0.0, 1.0, 0.0],
+        "film_height": 2.0,
+        "near": 0.1,
+        "far": 10.0,
+    }  # ymag is half the film's height
     assert (ortho.scene["film"]["width"], ortho.scene["film"]["height"]) == (960, 480)  # xmag/ymag = 2
     assert not any("orthographic" in w for w in ortho.warnings)
     squeezed = _import(d, tmp_path, camera="ortho", resolution=(16, 16))
@@ -223,7 +235,9 @@ def test_import_equals_the_same_scene_written_as_clfarm_json(tmp_path):
         "camera": {"eye": [0.5, 0.5, 1], "target": [0.5, 0.5, 0], "up": [0, 1, 0], "fov": math.degrees(1.0), "near": 0.01, "far": 1e4},
         "film": {"width": 16, "height": 16},
         "integrator": {"type": "path", "spp": 4, "max_depth": 8},
-        "materials": {"red": {"type": "two_sided", "bsdf": {"type": "gltf_pbr", "base_color": [1, 0.5, 0], "metallic": 0.25, "roughness": 0.5}}},
+        "materials": {
+            "red": {"type": "two_sided", "bsdf": {"type": "gltf_pbr", "base_color": [1, 0.5, 0], "metallic": 0.25, "roughness": 0.5}}
+        },
         "shapes": [
             {
                 "type": "mesh",

@@ -88,7 +88,10 @@ def _animated_doc(mode: str, parent: dict | None = None):
     d = b.doc(roots)
     d["animations"] = [
         {
-            "channels": [{"sampler": 0, "target": {"node": 0, "path": "translation"}}, {"sampler": 1, "target": {"node": 0, "path": "rotation"}}],
+            "channels": [
+                {"sampler": 0, "target": {"node": 0, "path": "translation"}},
+                {"sampler": 1, "target": {"node": 0, "path": "rotation"}},
+            ],
             "samplers": [{"input": inp, "output": tr, "interpolation": mode}, {"input": inp, "output": rot, "interpolation": mode}],
         }
     ]
@@ -151,8 +154,13 @@ def test_channels_with_different_times_merge_exactly_and_mixed_modes_resample(tm
 
     times = np.asarray(b_times, np.float32).tobytes()
     quats = np.asarray(ROTATIONS[:2], np.float32).tobytes()
-    d["buffers"].append({"byteLength": len(times + quats), "uri": "data:application/octet-stream;base64," + base64.b64encode(times + quats).decode()})
-    d["bufferViews"] += [{"buffer": 1, "byteOffset": 0, "byteLength": len(times)}, {"buffer": 1, "byteOffset": len(times), "byteLength": len(quats)}]
+    d["buffers"].append(
+        {"byteLength": len(times + quats), "uri": "data:application/octet-stream;base64," + base64.b64encode(times + quats).decode()}
+    )
+    d["bufferViews"] += [
+        {"buffer": 1, "byteOffset": 0, "byteLength": len(times)},
+        {"buffer": 1, "byteOffset": len(times), "byteLength": len(quats)},
+    ]
     nv = len(d["bufferViews"])
     d["accessors"].append({"bufferView": nv - 2, "componentType": 5126, "count": 2, "type": "SCALAR"})
     d["accessors"].append({"bufferView": nv - 1, "componentType": 5126, "count": 2, "type": "VEC4"})

@@ -112,7 +112,8 @@ def test_obj_shape_file_is_copied_and_ids_choose_the_camera(tmp_path):
     (tmp_path / "meshes" / "tri.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
     body = """<sensor type="perspective" id="a"><transform name="to_world">
 <lookat origin="0,0,5" target="0,0,0" up="0,1,0"/></transform></sensor>
-<sensor type="thinlens" id="b"><float name="focus_distance" value="9"/><transform name="to_world"><lookat origin="0,0,9" target="0,0,0" up="0,1,0"/></transform></sensor>
+<sensor type="thinlens" id="b"><float name="focus_distance" value="9"/>
+<transform name="to_world"><lookat origin="0,0,9" target="0,0,0" up="0,1,0"/></transform></sensor>
 <shape type="obj"><string name="filename" value="meshes/tri.obj"/><boolean name="flip_normals" value="true"/></shape>"""
     r = _xml(body, tmp_path, camera="b")
     assert r.scene["camera"]["eye"] == [0.0, 0.0, 9.0] and r.scene["camera"]["type"] == "thin_lens"
@@ -196,6 +197,7 @@ def test_envmap_of_a_png_becomes_a_constant_environment_of_its_solid_angle_mean(
 def test_focal_length_and_its_default(tmp_path):
     film = '<film type="hdrfilm"><integer name="width" value="100"/><integer name="height" value="100"/></film>'
     r = _xml(f'<sensor type="perspective"><string name="focal_length" value="18mm"/>{film}</sensor><emitter type="constant"/>', tmp_path)
+
     # Mitsuba 3.9.1's own x_fov of these sensors (mi.traverse): 80.718 and 34.022 degrees (square film: x = y)
     def x_fov(cam):
         return math.degrees(2 * math.atan(Camera.model_validate(cam).tan_half_fov(1.0)))

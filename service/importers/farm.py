@@ -51,7 +51,10 @@ class ImportOverrides(BaseModel):
     integrator: Literal["path", "photon"] | None = Field(default=None, description="instead of the file's integrator")
     defines: dict[str, str] = Field(default_factory=dict, description="Mitsuba parameters ($name), as -D name=value")
     fps: float | None = Field(
-        default=None, gt=0.0, le=1000.0, description="a glTF animation's frames per second, as --fps (default 24: second t is frame 1 + t·fps)"
+        default=None,
+        gt=0.0,
+        le=1000.0,
+        description="a glTF animation's frames per second, as --fps (default 24: second t is frame 1 + t·fps)",
     )
 
 

@@ -545,8 +545,14 @@ class _GltfImport:
             f"{math.degrees(inner):.4g}° to outerConeAngle {cutoff:.4g}° rendered as clfarm's ramp linear in θ "
             "between the same angles (full inside the inner cone, 0 outside the outer in both)"
         )
-        return {"type": "spot", "position": position.tolist(), "direction": axis.tolist(), "intensity": intensity,
-                "cutoff_angle": cutoff, "beam_width": beam}
+        return {
+            "type": "spot",
+            "position": position.tolist(),
+            "direction": axis.tolist(),
+            "intensity": intensity,
+            "cutoff_angle": cutoff,
+            "beam_width": beam,
+        }
 
 
 def parent_map(doc: dict, nodes: list[tuple[int, np.ndarray]]) -> dict[int, int | None]:

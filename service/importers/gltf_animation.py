@@ -148,8 +148,10 @@ class AnimationImport:
         if not isinstance(animations, list) or not animations:
             return
         if len(animations) > 1:
-            names = ", ".join(f"animations[{i}]" + (f" '{a.get('name')}'" if isinstance(a, dict) and a.get("name") else "")
-                              for i, a in enumerate(animations[1:], 1))
+            names = ", ".join(
+                f"animations[{i}]" + (f" '{a.get('name')}'" if isinstance(a, dict) and a.get("name") else "")
+                for i, a in enumerate(animations[1:], 1)
+            )
             self.warnings.append(f"animations: only animations[0] is imported; dropped {names}")
         anim = element(self.doc, "animations", 0, "animations[0]")
         channels, samplers = anim.get("channels"), anim.get("samplers")
@@ -188,7 +190,9 @@ class AnimationImport:
             kind, comps = ("VEC4", ROTATION_COMPONENTS) if path == "rotation" else ("VEC3", (5126,))
             out = accessor_layout(self.doc, sampler.get("output"), f"{swhere}.output", (kind,), comps, per_key * max_keys)
             if out.count != per_key * inp.count:
-                raise ImportRefused(f"{swhere}.output: {out.count} elements, but {mode} needs {per_key} per key of its {inp.count} input times")
+                raise ImportRefused(
+                    f"{swhere}.output: {out.count} elements, but {mode} needs {per_key} per key of its {inp.count} input times"
+                )
             keys += inp.count
             if keys > max_keys:
                 raise ImportRefused(f"{swhere}.input: the animation's keys exceed the limit max_animation_keys={max_keys}")
@@ -335,8 +339,10 @@ class AnimationImport:
             exact = self.exact_keys(node, np.eye(4) if parent is None else rest[parent])
         if exact is not None:
             return {"target": target, "interpolation": exact[0], "keys": exact[1]}
-        self.warnings.append(f"nodes[{node}] ({target}): {self._why_resampled(node, parents, rest)}; resampled at every frame "
-                             "(exact at frames, linear between)")
+        self.warnings.append(
+            f"nodes[{node}] ({target}): {self._why_resampled(node, parents, rest)}; resampled at every frame "
+            "(exact at frames, linear between)"
+        )
         return {"target": target, "interpolation": "linear", "keys": self.resampled_keys(node, parents, rest)}
 
     def camera_tracks(self, node: int, parents: dict[int, int | None], rest: dict[int, np.ndarray]) -> list[dict]:
@@ -360,23 +366,25 @@ class AnimationImport:
                         e[name] = g[name] = k[name]["translate"]
                 eye.append(e)
                 target.append(g)
-            return [{"target": "camera.eye", "interpolation": mode, "keys": eye},
-                    {"target": "camera.target", "interpolation": mode, "keys": target}]
+            return [
+                {"target": "camera.eye", "interpolation": mode, "keys": eye},
+                {"target": "camera.target", "interpolation": mode, "keys": target},
+            ]
         self.warnings.append(
             f"nodes[{node}] (the camera): {'it turns' if node in self.channels else 'an ancestor is animated'}; "
             "camera.eye/target/up resampled at every frame (exact at frames; between them linear, not a slerp)"
         )
-        tracks: dict[str, list[dict]] = {"camera.eye": [], "camera.target": [], "camera.up": []}
+        resampled: dict[str, list[dict]] = {"camera.eye": [], "camera.target": [], "camera.up": []}
         for t in self.resample_times():
             m = self.world_at(node, parents, float(t), rest)
-            eye = m[:3, 3]
+            position = m[:3, 3]
             forward = m[:3, :3] @ np.array([0.0, 0.0, -1.0])
             up = m[:3, :3] @ np.array([0.0, 1.0, 0.0])
             f = self.frame(float(t))
-            tracks["camera.eye"].append({"frame": f, "value": eye.tolist()})
-            tracks["camera.target"].append({"frame": f, "value": (eye + forward / np.linalg.norm(forward)).tolist()})
-            tracks["camera.up"].append({"frame": f, "value": (up / np.linalg.norm(up)).tolist()})
-        return [{"target": name, "interpolation": "linear", "keys": keys} for name, keys in tracks.items()]
+            resampled["camera.eye"].append({"frame": f, "value": position.tolist()})
+            resampled["camera.target"].append({"frame": f, "value": (position + forward / np.linalg.norm(forward)).tolist()})
+            resampled["camera.up"].append({"frame": f, "value": (up / np.linalg.norm(up)).tolist()})
+        return [{"target": name, "interpolation": "linear", "keys": keys} for name, keys in resampled.items()]
 
     def _ancestor_animated(self, node: int, parents: dict[int, int | None]) -> bool:
         n = parents[node]

@@ -141,8 +141,10 @@ def map_material(mat: dict | None, label: str, texture_of: Callable[[dict, str],
     elif texture is not None and not pbr_takes_textures():
         if metallic >= 0.5:
             out.material = {"type": "diffuse", "reflectance": texture, "two_sided": double}
-            warn(f"{label}: textured metal (metallic {metallic:g}, roughness {roughness:g}) rendered as diffuse of its texture "
-                 "(gltf_pbr takes no texture yet)")
+            warn(
+                f"{label}: textured metal (metallic {metallic:g}, roughness {roughness:g}) rendered as diffuse of its texture "
+                "(gltf_pbr takes no texture yet)"
+            )
         else:
             out.material = {
                 "type": "blinn_phong",

@@ -218,7 +218,11 @@ class _MitsubaImport:
             direction = np.asarray(d, np.float64) if d is not None else (m[:3, :3] @ [0, 0, 1] if m is not None else np.array([0, 0, 1.0]))
             if not float(np.linalg.norm(direction)) > 1e-12:
                 raise ImportRefused(f"{obj.label()}: the direction is zero")
-            return {"type": "directional", "direction": (direction / np.linalg.norm(direction)).tolist(), "irradiance": rgb(obj, "irradiance", 1.0, ctx)}
+            return {
+                "type": "directional",
+                "direction": (direction / np.linalg.norm(direction)).tolist(),
+                "irradiance": rgb(obj, "irradiance", 1.0, ctx),
+            }
         if t == "sunsky":
             return self._sunsky(obj)
         if t == "area":
@@ -266,7 +270,9 @@ class _MitsubaImport:
             mean = self._envmap_mean(uri, obj.label())
             radiance = [float(scale * c) for c in mean]
             self.ctx.warn(
-                obj, f"'{uri}' is not EXR or HDR: rendered as a constant environment of the map's mean radiance {[round(c, 4) for c in radiance]}"
+                obj,
+                f"'{uri}' is not EXR or HDR: rendered as a constant environment of the map's mean radiance "
+                f"{[round(c, 4) for c in radiance]}",
             )
             return {"type": "environment", "radiance": radiance}
         out: dict = {"type": "environment", "file": self.add_file(uri, obj.label()), "scale": scale}

@@ -89,7 +89,7 @@ def _spectrum_plugin(node: XNode) -> Spectrum:
         if child.tag == "float" and child.attrs.get("name") == "temperature":
             kelvin = floats(_attr(child, "value"), child, 1)[0]
         else:
-            raise ImportRefused(f"{child.label()}: a blackbody takes only <float name=\"temperature\">")
+            raise ImportRefused(f'{child.label()}: a blackbody takes only <float name="temperature">')
     if kelvin is None or not 100.0 <= kelvin <= 1.0e5:
         raise ImportRefused(f"{node.label()}: a blackbody needs a temperature in [100, 100000] kelvin")
     return Spectrum(kelvin=kelvin)

@@ -26,9 +26,9 @@ import numpy as np
 
 from ..scene.conductor_presets import conductor_preset, names
 from ..scene.materials import ALPHA_MIN
-from .errors import ImportRefused
 from ..scene.spectra import _tables as spectra_tables
 from ..scene.spectra import blackbody_rgb, emission_spectrum_rgb, planck, reflectance_spectrum_rgb
+from .errors import ImportRefused
 from .mitsuba_objects import Obj, Spectrum
 
 # Mitsuba's named indices of refraction (src/core/... ior table).
@@ -278,20 +278,24 @@ def _textured_plastic(obj: Obj, kd: dict, alpha: float, ctx: Context) -> dict:
     eta = ior(obj, "int_ior", "polypropylene") / ior(obj, "ext_ior", "air")
     f0 = ((eta - 1.0) / (eta + 1.0)) ** 2
     exponent = float(min(max(2.0 / max(alpha * alpha, 1e-6) - 2.0, 1.0), 1.0e5))
-    ctx.warn(obj, f"textured diffuse_reflectance: approximated by blinn_phong (ks {f0:.4g}, exponent {exponent:.4g}; rough_plastic takes no texture)")
+    ctx.warn(
+        obj,
+        f"textured diffuse_reflectance: approximated by blinn_phong (ks {f0:.4g}, exponent {exponent:.4g}; rough_plastic takes no texture)",
+    )
     return {"type": "blinn_phong", "kd": kd, "ks": [f0] * 3, "exponent": exponent, "two_sided": False}
 
 
 def _plastic(obj: Obj, ctx: Context, smooth: bool) -> dict:
     kd = reflectance(obj, "diffuse_reflectance", 0.5, ctx)
+    rough: dict = {"alpha": ALPHA_MIN}
     if smooth:
-        rough: dict | None = {"alpha": ALPHA_MIN}
         ctx.warn(obj, f"the smooth coat rendered as a GGX coat of alpha {ALPHA_MIN:g} (clfarm's plastic is rough_plastic only)")
     else:
-        rough = _roughness(obj, ctx)
-        if rough is None:
+        given = _roughness(obj, ctx)
+        if given is None:
             ctx.warn(obj, f"alpha below 1e-4 raised to {ALPHA_MIN:g}")
-            rough = {"alpha": ALPHA_MIN}
+        else:
+            rough = given
     if isinstance(kd, dict):
         return _textured_plastic(obj, kd, float(rough.get("alpha", rough.get("alpha_u", 0.1))), ctx)
     out = {"type": "rough_plastic", **rough, "diffuse_reflectance": kd, "specular_reflectance": _tint(obj, "specular_reflectance", ctx)}

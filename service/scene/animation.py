@@ -119,7 +119,9 @@ Vector = Annotated[list[float], Field(min_length=2, max_length=16), AfterValidat
 class TransformTangent(ContractModel):
     """A transform key's tangent under ``hermite``: the rate of change of each part, per frame (none: 0)."""
 
-    translate: Annotated[Vec3, AfterValidator(_finite)] | None = Field(default=None, description="d translate / d frame (world units per frame)")
+    translate: Annotated[Vec3, AfterValidator(_finite)] | None = Field(
+        default=None, description="d translate / d frame (world units per frame)"
+    )
     rotate: Annotated[tuple[float, float, float, float], AfterValidator(_finite)] | None = Field(
         default=None, description="d rotate / d frame: the rate of the quaternion's [x, y, z, w] components per frame"
     )
