@@ -1,0 +1,307 @@
+"""Each exact mapping of the importers onto clfarm's materials, lights and cameras: the imported JSON's
+fields, exact values; two renders against hand-written clfarm scenes, bit for bit; the refusals."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from gltf_builder import quad_builder
+
+from service.importers import FolderSource, ImportRefused, Options, import_bytes
+from service.importers.mitsuba_plugins import mitsuba_blackbody_luminance
+from service.scene import Limits, validate_scene
+from service.scene.spectra import blackbody_rgb, emission_spectrum_rgb, planck, reflectance_spectrum_rgb
+
+
+def _xml(body: str, tmp_path, **options):
+    text = f'<scene version="3.0.0">\n{body}\n</scene>'
+    return import_bytes("mitsuba", text.encode(), "s.xml", FolderSource(tmp_path), Limits(), Options(**options))
+
+
+def _gltf(doc: dict, tmp_path, **options):
+    return import_bytes("gltf", json.dumps(doc).encode(), "m.gltf", FolderSource(tmp_path), options=Options(**options))
+
+
+# -- Mitsuba BSDFs ---------------------------------------------------------------------------------
+def test_mitsuba_rough_bsdfs_map_field_for_field(tmp_path):
+    body = """<bsdf type="roughconductor" id="cu"><string name="distribution" value="ggx"/><string name="material" value="Cu"/>
+<float name="alpha" value="0.25"/><rgb name="specular_reflectance" value="0.9, 0.8, 0.7"/></bsdf>
+<bsdf type="roughconductor" id="etak"><string name="distribution" value="ggx"/><rgb name="eta" value="0.2, 0.9, 1.1"/>
+<rgb name="k" value="3.9, 2.4, 2.1"/><float name="alpha_u" value="0.05"/><float name="alpha_v" value="0.3"/></bsdf>
+<bsdf type="roughconductor" id="none"><string name="distribution" value="ggx"/></bsdf>
+<bsdf type="roughdielectric" id="glass"><string name="distribution" value="ggx"/><float name="alpha" value="0.1"/>
+<string name="int_ior" value="water"/><float name="ext_ior" value="1.0"/></bsdf>
+<bsdf type="thindielectric" id="pane"><float name="int_ior" value="1.6"/><rgb name="specular_transmittance" value="0.5"/></bsdf>
+<bsdf type="roughplastic" id="plastic"><string name="distribution" value="ggx"/><float name="alpha" value="0.3"/>
+<rgb name="diffuse_reflectance" value="0.1, 0.2, 0.3"/><boolean name="nonlinear" value="true"/></bsdf>
+<bsdf type="twosided" id="both"><bsdf type="roughconductor"><string name="distribution" value="ggx"/>
+<string name="material" value="Ag"/></bsdf></bsdf>
+<emitter type="constant"/>"""
+    r = _xml(body, tmp_path)
+    m = r.scene["materials"]
+    assert m["cu"] == {"type": "rough_conductor", "alpha": 0.25, "material": "Cu", "specular_reflectance": [0.9, 0.8, 0.7]}
+    assert m["etak"] == {
+        "type": "rough_conductor",
+        "alpha_u": 0.05,
+        "alpha_v": 0.3,
+        "eta": [0.2, 0.9, 1.1],
+        "k": [3.9, 2.4, 2.1],
+        "specular_reflectance": [1.0, 1.0, 1.0],
+    }
+    # Mitsuba's material "none" (its default): F = 1 at every angle
+    assert m["none"] == {"type": "rough_conductor", "alpha": 0.1, "base_color": [1.0, 1.0, 1.0], "specular_reflectance": [1.0, 1.0, 1.0]}
+    assert m["glass"] == {
+        "type": "rough_dielectric",
+        "alpha": 0.1,
+        "int_ior": 1.333,
+        "ext_ior": 1.0,
+        "specular_reflectance": [1.0, 1.0, 1.0],
+        "specular_transmittance": [1.0, 1.0, 1.0],
+    }
+    assert m["pane"] == {
+        "type": "thin_dielectric",
+        "int_ior": 1.6,
+        "ext_ior": 1.000277,
+        "specular_reflectance": [1.0, 1.0, 1.0],
+        "specular_transmittance": [0.5, 0.5, 0.5],
+    }
+    assert m["plastic"] == {
+        "type": "rough_plastic",
+        "alpha": 0.3,
+        "diffuse_reflectance": [0.1, 0.2, 0.3],
+        "specular_reflectance": [1.0, 1.0, 1.0],
+        "int_ior": 1.49,
+        "ext_ior": 1.000277,
+        "nonlinear": True,
+    }
+    assert m["both"] == {
+        "type": "two_sided",
+        "bsdf": {"type": "rough_conductor", "alpha": 0.1, "material": "Ag", "specular_reflectance": [1.0, 1.0, 1.0]},
+    }
+    assert all("anisotropic" in x or "no sensor" in x for x in r.warnings)  # ggx given: exact, no other warning
+    assert any("anisotropic" in x and 'id="etak"' in x for x in r.warnings)
+    validate_scene(r.scene)
+
+
+def test_mitsuba_default_distribution_and_smooth_alpha_warn(tmp_path):
+    r = _xml('<bsdf type="roughconductor" id="a"><float name="alpha" value="0"/></bsdf><emitter type="constant"/>', tmp_path)
+    assert r.scene["materials"]["a"] == {"type": "mirror", "reflectance": [1.0, 1.0, 1.0]}
+    assert any("beckmann distribution rendered as GGX" in w for w in r.warnings)
+    assert any("alpha below 1e-4: rendered as the smooth conductor" in w for w in r.warnings)
+
+
+def test_mitsuba_spectra_and_blackbody_become_rgb(tmp_path):
+    body = """<shape type="sphere"><bsdf type="diffuse"><spectrum name="reflectance" value="400:0.2, 550:0.5, 700:0.9"/></bsdf>
+<emitter type="area"><spectrum name="radiance" type="blackbody"><float name="temperature" value="3000"/></spectrum></emitter></shape>
+<emitter type="point"><spectrum name="intensity" value="450:2, 650:4"/></emitter>"""
+    r = _xml(body, tmp_path)
+    sphere = r.scene["shapes"][0]
+    assert sphere["material"]["reflectance"] == pytest.approx(list(reflectance_spectrum_rgb([[400, 0.2], [550, 0.5], [700, 0.9]])))
+    lam = np.arange(360.0, 831.0)
+    y = float(planck(lam, 3000.0) * 1e-9 @ _ybar(lam)) / _ybar(lam).sum()  # Mitsuba's per-nm Planck radiance, its luminance
+    assert mitsuba_blackbody_luminance(3000.0) == pytest.approx(y, rel=1e-12)
+    assert sphere["emission"] == pytest.approx(list(blackbody_rgb(3000.0, y)))
+    assert r.scene["lights"][0]["intensity"] == pytest.approx(list(emission_spectrum_rgb([[450, 2], [650, 4]])))
+    assert sum("spectrum of" in w for w in r.warnings) == 3
+    with pytest.raises(ImportRefused, match="blackbody needs a temperature"):
+        _xml('<emitter type="point"><spectrum name="intensity" type="blackbody"/></emitter>', tmp_path)
+    with pytest.raises(ImportRefused, match="not a wavelength:value pair"):
+        _xml('<emitter type="point"><spectrum name="intensity" value="450:2, 650"/></emitter>', tmp_path)
+    with pytest.raises(ImportRefused, match=r"spectrum\[1\]\[0\]"):  # spectra's own check, named
+        _xml('<emitter type="point"><spectrum name="intensity" value="450:2, 1650:1"/></emitter>', tmp_path)
+    with pytest.raises(ImportRefused, match="complex index"):
+        _xml('<bsdf type="conductor" id="c"><spectrum name="eta" value="450:2, 650:1"/></bsdf>', tmp_path)
+
+
+def _ybar(lam):
+    from service.scene.spectra import _tables
+
+    wl, cmfs, _ = _tables()
+    assert np.array_equal(wl, lam)
+    return cmfs[:, 1]
+
+
+# -- Mitsuba emitters and sensors ---------------------------------------------------------------------
+def test_mitsuba_spot_directional_thinlens_orthographic(tmp_path):
+    body = """<emitter type="spot"><transform name="to_world"><lookat origin="0,3,0" target="0,0,0" up="0,0,1"/></transform>
+<float name="cutoff_angle" value="30"/><rgb name="intensity" value="5"/></emitter>
+<emitter type="directional"><vector name="direction" value="0, -2, 0"/><rgb name="irradiance" value="3"/></emitter>
+<sensor type="thinlens" id="lens"><float name="fov" value="35"/><string name="fov_axis" value="smaller"/>
+<float name="aperture_radius" value="0.05"/><float name="focus_distance" value="4.5"/>
+<transform name="to_world"><lookat origin="0,0,5" target="0,0,0" up="0,1,0"/></transform></sensor>
+<sensor type="orthographic" id="ortho"><transform name="to_world"><scale value="1.5"/>
+<lookat origin="0,0,5" target="0,0,0" up="0,1,0"/></transform></sensor>"""
+    r = _xml(body, tmp_path)
+    spot, sun = r.scene["lights"]
+    assert spot["position"] == [0.0, 3.0, 0.0] and spot["direction"] == pytest.approx([0.0, -1.0, 0.0])
+    assert (spot["cutoff_angle"], spot["beam_width"], spot["intensity"]) == (30.0, 22.5, [5.0, 5.0, 5.0])  # Mitsuba's ¾ default
+    assert sun == {"type": "directional", "direction": [0.0, -1.0, 0.0], "irradiance": [3.0, 3.0, 3.0]}
+    cam = r.scene["camera"]
+    assert cam["type"] == "thin_lens" and (cam["fov"], cam["fov_axis"]) == (35.0, "smaller")
+    assert (cam["aperture_radius"], cam["focus_distance"]) == (0.05, 4.5)
+    assert not any(k in w for w in r.warnings for k in ("spot", "directional", "thinlens"))  # exact: no warning
+    ortho = _xml(body, tmp_path, camera="ortho").scene["camera"]
+    assert ortho["type"] == "orthographic" and ortho["scale"] == pytest.approx(1.5) and ortho["eye"] == pytest.approx([0, 0, 5])
+    validate_scene(r.scene)
+    with pytest.raises(ImportRefused, match="focus_distance"):
+        _xml('<sensor type="thinlens"><float name="fov" value="30"/></sensor>', tmp_path)
+
+
+def test_mitsuba_scene_renders_as_the_hand_written_clfarm_scene_bit_for_bit(tmp_path):
+    from farm_fixtures import render_in_process
+
+    body = """<bsdf type="twosided" id="pl"><bsdf type="roughplastic"><string name="distribution" value="ggx"/>
+<float name="alpha" value="0.2"/><rgb name="diffuse_reflectance" value="0.6, 0.3, 0.1"/></bsdf></bsdf>
+<shape type="sphere"><float name="radius" value="0.8"/><bsdf type="roughconductor"><string name="distribution" value="ggx"/>
+<string name="material" value="Au"/><float name="alpha" value="0.3"/></bsdf></shape>
+<shape type="rectangle"><transform name="to_world"><matrix value="3 0 0 0  0 0 3 -0.8  0 -3 0 0  0 0 0 1"/></transform>
+<ref id="pl"/></shape>
+<emitter type="spot"><transform name="to_world"><lookat origin="0,3,0" target="0,0,0" up="0,0,1"/></transform>
+<rgb name="intensity" value="20"/></emitter>
+<sensor type="thinlens"><float name="fov" value="40"/><float name="aperture_radius" value="0.02"/><float name="focus_distance" value="4"/>
+<transform name="to_world"><lookat origin="0,0.5,4" target="0,0,0" up="0,1,0"/></transform>
+<film type="hdrfilm"><integer name="width" value="16"/><integer name="height" value="12"/><rfilter type="box"/></film>
+<sampler type="independent"><integer name="sample_count" value="4"/></sampler></sensor>"""
+    r = _xml(body, tmp_path)
+    m = np.eye(4)
+    m[:3, :3] = np.array([[3, 0, 0], [0, 0, 3], [0, -3, 0]])
+    m[1, 3] = -0.8
+    eye, target = np.array([0.0, 0.5, 4.0]), np.zeros(3)
+    g = (target - eye) / np.linalg.norm(target - eye)
+    left = np.cross([0, 1, 0], g)
+    left /= np.linalg.norm(left)
+    up = np.cross(g, left)
+    by_hand = {
+        "name": "s.xml",
+        "materials": {
+            "pl": {
+                "type": "two_sided",
+                "bsdf": {
+                    "type": "rough_plastic",
+                    "alpha": 0.2,
+                    "diffuse_reflectance": [0.6, 0.3, 0.1],
+                    "int_ior": 1.49,
+                    "ext_ior": 1.000277,
+                },
+            }
+        },
+        "shapes": [
+            {
+                "type": "sphere",
+                "radius": 0.8,
+                "center": [0, 0, 0],
+                "transform": [{"matrix": np.eye(4).tolist()}],
+                "material": {"type": "rough_conductor", "alpha": 0.3, "material": "Au"},
+            },
+            {"type": "rectangle", "transform": [{"matrix": m.tolist()}], "material": "pl"},
+        ],
+        "lights": [
+            {"type": "spot", "position": [0, 3, 0], "direction": [0, -1, 0], "intensity": [20] * 3, "cutoff_angle": 20, "beam_width": 15}
+        ],
+        "camera": {
+            "type": "thin_lens",
+            "eye": eye.tolist(),
+            "target": (eye + g).tolist(),
+            "up": up.tolist(),
+            "fov": 40,
+            "fov_axis": "x",
+            "aperture_radius": 0.02,
+            "focus_distance": 4,
+            "near": 0.01,
+            "far": 10000,
+        },
+        "film": {"width": 16, "height": 12, "filter": {"type": "box", "radius": 0.5}},
+        "integrator": {"type": "path", "spp": 4, "seed": 0, "sampler": "independent", "max_depth": Limits().max_depth, "rr_depth": 5},
+    }
+    ours, theirs = validate_scene(r.scene), validate_scene(by_hand)
+    assert ours.canonical_json() == theirs.canonical_json()
+    a, b = render_in_process(r.scene), render_in_process(by_hand)
+    assert np.array_equal(a.rgba, b.rgba) and a.rgba[..., :3].max() > 0
+
+
+# -- glTF ------------------------------------------------------------------------------------------
+def _material_doc(material: dict, prim_extra: dict | None = None) -> dict:
+    b = quad_builder()
+    d = b.doc([b.node(mesh=0)])
+    d["materials"] = [material]
+    d["meshes"][0]["primitives"][0].update(material=0, **(prim_extra or {}))
+    return d
+
+
+def test_gltf_materials_map_field_for_field(tmp_path):
+    r = _gltf(
+        _material_doc({"pbrMetallicRoughness": {"baseColorFactor": [0.2, 0.4, 0.6, 1], "metallicFactor": 0.7, "roughnessFactor": 0.0}}),
+        tmp_path,
+    )
+    (mat,) = r.scene["materials"].values()
+    assert mat == {"type": "gltf_pbr", "base_color": [0.2, 0.4, 0.6], "metallic": 0.7, "roughness": 0.01}
+    assert any("roughnessFactor 0 raised to 0.01" in w for w in r.warnings)
+    emissive = {
+        "emissiveFactor": [1, 0.5, 0.25],
+        "doubleSided": True,
+        "extensions": {"KHR_materials_emissive_strength": {"emissiveStrength": 4}},
+    }
+    r = _gltf(_material_doc(emissive), tmp_path)
+    (mat,) = r.scene["materials"].values()
+    assert mat == {"type": "two_sided", "bsdf": {"type": "gltf_pbr", "base_color": [1.0, 1.0, 1.0], "metallic": 1.0, "roughness": 1.0}}
+    shape = r.scene["shapes"][0]
+    assert shape["emission"] == [4.0, 2.0, 1.0] and shape["emission_two_sided"] is True
+    assert not any("doubleSided" in w for w in r.warnings)
+    smooth_glass = {
+        "pbrMetallicRoughness": {"baseColorFactor": [0.9, 1, 0.8, 1], "metallicFactor": 0, "roughnessFactor": 0},
+        "extensions": {"KHR_materials_transmission": {"transmissionFactor": 1}, "KHR_materials_ior": {"ior": 1.45}},
+    }
+    r = _gltf(_material_doc(smooth_glass), tmp_path)
+    (mat,) = r.scene["materials"].values()
+    assert mat == {"type": "dielectric", "ior": 1.45, "tint": [0.9, 1.0, 0.8]}
+    smooth_glass["pbrMetallicRoughness"]["roughnessFactor"] = 0.3
+    (mat,) = _gltf(_material_doc(smooth_glass), tmp_path).scene["materials"].values()
+    assert mat == {"type": "rough_dielectric", "roughness": 0.3, "ior": 1.45, "specular_transmittance": [0.9, 1.0, 0.8]}
+
+
+def test_gltf_kept_warnings_alpha_normal_metallic_roughness_textures_and_vertex_colours(tmp_path):
+    from gltf_builder import png_bytes
+
+    (tmp_path / "t.png").write_bytes(png_bytes())
+    d = _material_doc(
+        {
+            "alphaMode": "MASK",
+            "alphaCutoff": 0.3,
+            "normalTexture": {"index": 0},
+            "pbrMetallicRoughness": {"metallicRoughnessTexture": {"index": 0}},
+        }
+    )
+    d["images"], d["textures"] = [{"uri": "t.png"}], [{"source": 0}]
+    colours = len(d["accessors"])
+    d["accessors"].append(dict(d["accessors"][1]))  # the normals' VEC3 floats, read as colours
+    d["meshes"][0]["primitives"][0]["attributes"]["COLOR_0"] = colours
+    r = _gltf(d, tmp_path)
+    w = "\n".join(r.warnings)
+    assert "alphaMode MASK (alphaCutoff 0.3): rendered opaque" in w
+    assert "normalTexture: dropped" in w and "metallicRoughnessTexture: dropped" in w
+    assert "COLOR_0: vertex colours dropped (clfarm's meshes carry no per-vertex colour" in w
+    validate_scene(r.scene)
+
+
+def test_gltf_spot_cone_edges_and_refusals(tmp_path):
+    b = quad_builder()
+    d = b.doc([])
+    spot = {"type": "spot", "intensity": 683, "spot": {"innerConeAngle": 0.2, "outerConeAngle": 0.6}}
+    d["extensions"] = {"KHR_lights_punctual": {"lights": [spot]}}
+    d["nodes"] = [
+        {"mesh": 0},
+        {"rotation": [-math.sin(math.pi / 4), 0, 0, math.cos(math.pi / 4)], "extensions": {"KHR_lights_punctual": {"light": 0}}},
+    ]
+    d["scenes"] = [{"nodes": [0, 1]}]
+    (light,) = _gltf(d, tmp_path).scene["lights"]
+    assert light["cutoff_angle"] == pytest.approx(math.degrees(0.6)) and light["beam_width"] == pytest.approx(math.degrees(0.2))
+    np.testing.assert_allclose(light["direction"], [0, -1, 0], atol=1e-12)
+    spot["spot"]["innerConeAngle"] = 0.7
+    with pytest.raises(ImportRefused, match=r"lights\[0\].spot.innerConeAngle"):
+        _gltf(d, tmp_path)
+    spot["spot"] = {"outerConeAngle": 2.0}
+    with pytest.raises(ImportRefused, match=r"lights\[0\].spot.outerConeAngle"):
+        _gltf(d, tmp_path)
