@@ -17,18 +17,23 @@ works on the parsed JSON document. In order:
    clfarm's v-up convention, KHR_texture_transform of the base colour texture
    baked in); triangle strips and fans triangulated; a node whose matrix
    mirrors (negative determinant) has its winding reversed, as glTF says.
-   Points and lines are skipped with a warning; COLOR_0 and TANGENT are not used.
+   Points and lines are skipped with a warning; COLOR_0 (clfarm has no
+   per-vertex colour) and TANGENT are not used. A node that an animation moves
+   keeps its vertices in object space, placed by its rest world matrix as the
+   shape's ``transform`` (`gltf_animation` makes the track).
 5. Materials: `gltf_materials` (the mapping table). Images become files
    beside the scene (a ``.glb``'s or a data: URI's bytes extracted).
 6. The camera: ``--camera NAME`` (a camera's or its node's name), else the
-   first in the tree; orthographic is approximated by a distant narrow
-   perspective camera (warning); none: a camera framing the whole scene.
+   first in the tree; perspective (yfov along y) and orthographic (film
+   height 2·ymag) map exactly; none: a camera framing the whole scene.
 7. KHR_lights_punctual, photometric → radiometric at 683 lm/W: a point or
    spot light of intensity I cd has radiant intensity ``color·I/683`` W/sr; a
-   directional light of E lux has irradiance ``color·E/683`` W/m², rendered
-   as a point light far away (1000 scene radii) of intensity E·d². Spot cones
-   and ``range`` are dropped (warnings). No light at all: a white constant
-   environment (warning).
+   directional light of E lux is a ``directional`` light of irradiance
+   ``color·E/683`` W/m² along the node's −z. A spot keeps its cone edges; its
+   falloff's shape differs (warning). ``range`` is dropped (warning). No light
+   at all: a white constant environment (warning).
+8. Animations: `gltf_animation` (the first animation → the scene's
+   ``animation`` tracks; ``--fps``).
 """
 
 from __future__ import annotations

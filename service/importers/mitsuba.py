@@ -5,12 +5,11 @@
 plugin objects; `mitsuba_plugins` maps BSDFs, textures, filters and the
 integrator. This module places the rest:
 
-* sensors ``perspective`` and ``thinlens`` (the aperture dropped, warning):
-  the camera is the sensor's ``to_world`` applied to Mitsuba's camera frame
-  (looking along +z, +y up); ``fov`` along ``fov_axis`` (x by default, also
-  y, diagonal, smaller, larger) is converted to clfarm's vertical field of
-  view with the film's aspect; ``near_clip``/``far_clip`` → near/far.
-  ``orthographic`` is approximated by a distant narrow perspective camera.
+* sensors ``perspective``, ``thinlens`` (aperture_radius, focus_distance →
+  ``thin_lens``) and ``orthographic`` (to_world's scale → ``scale``): the
+  camera is the sensor's ``to_world`` applied to Mitsuba's camera frame
+  (looking along +z, +y up); ``fov`` and ``fov_axis`` (x by default, also y,
+  diagonal, smaller, larger) carry over as they are; ``near_clip``/``far_clip`` → near/far.
   The first sensor is used, or ``--camera NAME`` (its id). None: a framing camera.
 * ``hdrfilm`` width, height (768×576 by default), crop, rfilter,
   ``component_format`` float16 → half; sampler ``sample_count`` (default 4)
@@ -22,8 +21,10 @@ integrator. This module places the rest:
   with ``to_world`` as a matrix step and ``flip_normals``; the shape's BSDF
   (a shape without one gets Mitsuba's default: one-sided diffuse 0.5, black on an emitter) and an
   ``area`` emitter as the shape's one-sided ``emission``.
-* emitters ``point``, ``constant``; ``spot``, ``directional``, ``envmap`` approximated
-  (see `mitsuba_plugins`). No emitter at all: a white constant environment (warning).
+* emitters ``point``, ``constant``, ``spot`` (Mitsuba's falloff is clfarm's),
+  ``directional``, ``envmap`` (an EXR/HDR image with ``scale`` and to_world's
+  rotation; another format: its mean radiance, warning), ``sunsky`` (its sun
+  only, warning). No emitter at all: a white constant environment (warning).
 """
 
 from __future__ import annotations

@@ -1,23 +1,24 @@
 """Mitsuba 3 plugins → clfarm: the one place the mapping lives (one function per plugin kind).
 
-Exact today: ``diffuse`` (one-sided, as Mitsuba's: ``two_sided: false``; inside
-``twosided``: true), ``conductor`` (eta/k, ``material`` presets from
-`service.scene.conductor_presets`, ``specular_reflectance`` as the tint; no
-eta/k/material: a perfect mirror, as Mitsuba's default), ``dielectric``
-(ior = int_ior / ext_ior, names like ``bk7`` and ``air`` from Mitsuba's
-table), textures ``bitmap`` and ``checkerboard`` (Mitsuba's checkerboard is 2×2
-checks of the unit square), emitters ``area``, ``point``, ``constant``, the
-filters ``box``, ``tent``, ``gaussian`` (radius 4σ), ``mitchell``,
+Exact: ``diffuse`` (one-sided, as Mitsuba's: ``two_sided: false``; inside
+``twosided``: true), ``conductor`` and ``roughconductor`` (eta/k, ``material``
+presets from `service.scene.conductor_presets`, ``specular_reflectance``; no
+material: F = 1), ``dielectric``, ``roughdielectric`` and ``thindielectric``
+(int_ior / ext_ior, names like ``bk7`` and ``air`` from Mitsuba's table),
+``roughplastic`` (→ ``rough_plastic``), ``twosided`` (the flag, or the
+``two_sided`` wrapper of rough_conductor / rough_plastic), textures ``bitmap``
+and ``checkerboard`` (Mitsuba's checkerboard is 2×2 checks of the unit square),
+the filters ``box``, ``tent``, ``gaussian`` (radius 4σ), ``mitchell``,
 ``catmullrom`` (Mitchell B=0, C=0.5).
 
-Approximated, with a warning naming the element: ``roughconductor`` and
-``roughdielectric`` (smooth; roughness dropped), ``thindielectric`` (a solid
-dielectric interface), ``plastic`` / ``roughplastic`` (Blinn-Phong: kd the
-diffuse reflectance·(1 − F0), ks = F0 of the ior, exponent 1e5 / 2/α² − 2),
-``normalmap`` / ``bumpmap`` / ``mask`` (the nested BSDF; the map dropped),
-``spot`` (a point light; the cone dropped), ``directional`` (a point light far
-away), ``envmap`` (a constant environment of the map's solid-angle mean times ``scale``), ``lanczos``
-(Mitchell). Anything else is refused, naming the element and the plugin.
+Approximated, with a warning naming the element: a rough plugin's Beckmann
+distribution (Mitsuba's default) as GGX of the same alpha; anisotropic alphas
+(clfarm's tangent follows the normal); ``plastic`` (a rough_plastic of alpha
+1e-4); a textured plastic (Blinn-Phong); ``normalmap`` / ``bumpmap`` / ``mask``
+(the nested BSDF; the map dropped); ``lanczos`` (Mitchell); sampled and
+blackbody spectra (converted once to RGB by `service.scene.spectra`).
+Emitters, sensors and shapes: `service.importers.mitsuba`. Anything else is
+refused, naming the element and the plugin.
 """
 
 from __future__ import annotations
