@@ -227,3 +227,56 @@ def test_refusals_name_the_sampler(tmp_path):
     d["animations"][0]["channels"][0]["target"]["path"] = "colour"
     with pytest.raises(ImportRefused, match=r"channels\[0\].target.path: 'colour'"):
         _import(d, tmp_path)
+
+
+def test_a_frame_of_an_imported_animation_renders_as_the_hand_written_still(tmp_path):
+    """Frame 13 (second 0.5, a LINEAR key) of an animated quad renders bit-identically to the still scene
+    written by hand with the quad's transform at that key; ``clfarm render --frame`` takes the .gltf."""
+    from farm_fixtures import exr_channels, render_in_process
+    from test_cli import clfarm
+
+    from service.scene.timeline import frame_seed
+
+    b = quad_builder()
+    inp = b.accessor([[t] for t in TIMES], "SCALAR")
+    tr = b.accessor(TRANSLATIONS, "VEC3")
+    d = b.doc([b.node(mesh=0)])
+    d["materials"] = [{"doubleSided": True, "pbrMetallicRoughness": {"baseColorFactor": [0.8, 0.3, 0.1, 1], "metallicFactor": 0}}]
+    d["meshes"][0]["primitives"][0]["material"] = 0
+    d["cameras"] = [{"type": "perspective", "perspective": {"yfov": 1.2, "znear": 0.01}}]
+    d["nodes"].append({"camera": 0, "translation": [1, 1, 3]})
+    d["scenes"][0]["nodes"].append(1)
+    d["animations"] = [
+        {"channels": [{"sampler": 0, "target": {"node": 0, "path": "translation"}}], "samplers": [{"input": inp, "output": tr}]}
+    ]
+    (tmp_path / "anim.gltf").write_text(json.dumps(d))
+    r = _import(d, tmp_path, spp=2, resolution=(12, 8))
+    frame = scene_at(validate_scene(r.scene), 13).model_dump(mode="json")
+    by_hand = {
+        "name": "anim.gltf",
+        "camera": {"eye": [1, 1, 3], "target": [1, 1, 2], "up": [0, 1, 0], "fov": math.degrees(np.float32(1.2)), "near": 0.01, "far": 1e4},
+        "film": {"width": 12, "height": 8},
+        "integrator": {"type": "path", "spp": 2, "max_depth": 8, "seed": frame_seed(0, 13)},
+        "materials": {"material0": {"type": "two_sided", "bsdf": {"type": "gltf_pbr", "base_color": [0.8, 0.3, 0.1], "metallic": 0.0}}},
+        "shapes": [
+            {
+                "type": "mesh",
+                "material": "material0",
+                "vertices": [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]],
+                "indices": [[0, 1, 2], [0, 2, 3]],
+                "normals": [[0, 0, 1]] * 4,
+                "uvs": [[0, 0], [1, 0], [1, 1], [0, 1]],
+                "transform": [{"translate": [1.0, 0.5, 0.0]}],  # the key at second 0.5
+            }
+        ],
+        "lights": [{"type": "environment", "radiance": [1, 1, 1]}],
+    }
+    ours, theirs = render_in_process(frame), render_in_process(by_hand)
+    assert np.array_equal(ours.rgba, theirs.rgba) and ours.rgba[..., 0].max() > 0
+    first = render_in_process(scene_at(validate_scene(r.scene), 1).model_dump(mode="json"))
+    assert not np.array_equal(first.rgba, ours.rgba)  # the quad moved
+    res = clfarm(
+        "render", tmp_path / "anim.gltf", "--frame", "13", "--in-process", "-o", tmp_path / "f13.exr", "--spp", "2", "--resolution", "12x8"
+    )
+    assert res.returncode == 0, res.stderr
+    np.testing.assert_array_equal(exr_channels(tmp_path / "f13.exr")["R"], ours.rgba[..., 0])
