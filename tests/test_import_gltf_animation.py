@@ -279,4 +279,4 @@ def test_a_frame_of_an_imported_animation_renders_as_the_hand_written_still(tmp_
         "render", tmp_path / "anim.gltf", "--frame", "13", "--in-process", "-o", tmp_path / "f13.exr", "--spp", "2", "--resolution", "12x8"
     )
     assert res.returncode == 0, res.stderr
-    np.testing.assert_array_equal(exr_channels(tmp_path / "f13.exr")["R"], ours.rgba[..., 0])
+    np.testing.assert_array_equal(exr_channels(out)["R"], ours.rgba[..., 0])
