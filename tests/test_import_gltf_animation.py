@@ -275,8 +275,7 @@ def test_a_frame_of_an_imported_animation_renders_as_the_hand_written_still(tmp_
     assert np.array_equal(ours.rgba, theirs.rgba) and ours.rgba[..., 0].max() > 0
     first = render_in_process(scene_at(validate_scene(r.scene), 1).model_dump(mode="json"))
     assert not np.array_equal(first.rgba, ours.rgba)  # the quad moved
-    res = clfarm(
-        "render", tmp_path / "anim.gltf", "--frame", "13", "--in-process", "-o", tmp_path / "f13.exr", "--spp", "2", "--resolution", "12x8"
-    )
+    out = tmp_path / "f13.exr"
+    res = clfarm("render", tmp_path / "anim.gltf", "--frame", "13", "--in-process", "-o", out, "--spp", "2", "--resolution", "12x8")
     assert res.returncode == 0, res.stderr
     np.testing.assert_array_equal(exr_channels(out)["R"], ours.rgba[..., 0])
