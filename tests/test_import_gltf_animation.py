@@ -279,3 +279,23 @@ def test_a_frame_of_an_imported_animation_renders_as_the_hand_written_still(tmp_
     res = clfarm("render", tmp_path / "anim.gltf", "--frame", "13", "--in-process", "-o", out, "--spp", "2", "--resolution", "12x8")
     assert res.returncode == 0, res.stderr
     np.testing.assert_array_equal(exr_channels(out)["R"], ours.rgba[..., 0])
+
+
+def test_hostile_animation_accessors_are_refused_before_decoding(tmp_path):
+    d, _ = _animated_doc("LINEAR")
+    times = d["animations"][0]["samplers"][0]["input"]
+    d["accessors"][times]["count"] = 1_000  # past its buffer view: refused by the layout check, nothing read
+    with pytest.raises(ImportRefused, match=rf"accessors\[{times}\] \(animations\[0\].samplers\[0\].input\).*past the end"):
+        _import(d, tmp_path)
+    d, _ = _animated_doc("LINEAR")
+    d["animations"][0]["channels"][0]["sampler"] = 7
+    with pytest.raises(ImportRefused, match=r"channels\[0\].sampler: 7 is not an index of samplers"):
+        _import(d, tmp_path)
+    d, _ = _animated_doc("LINEAR")
+    d["animations"][0]["channels"][1] = {"sampler": 0, "target": {"node": 0, "path": "translation"}}  # two on one property
+    with pytest.raises(ImportRefused, match=r"nodes\[0\].translation is animated by two channels"):
+        _import(d, tmp_path)
+    for bad in (0, -1, "24", 5000):
+        with pytest.raises(ImportRefused, match="overrides.fps"):
+            Options.from_overrides({"fps": bad})
+    assert Options.from_overrides({"fps": 30}).fps == 30.0 and Options.from_overrides({}).fps == 24.0

@@ -90,9 +90,7 @@ class _MitsubaImport:
                 lights.append(self._emitter(obj, len(shapes)))
         if len(shapes) > self.limits.max_shapes:
             raise ImportRefused(f"{self.label}: {len(shapes)} shapes exceed the limit max_shapes={self.limits.max_shapes}")
-        scene: dict = {"name": posixpath.basename(self.label)[:200], "materials": materials, "shapes": shapes, "lights": []}
-        deferred = [light for light in lights if callable(light)]
-        scene["lights"] = [light for light in lights if not callable(light)]
+        scene: dict = {"name": posixpath.basename(self.label)[:200], "materials": materials, "shapes": shapes, "lights": lights}
         sensors = [o for o in objects if o.tag == "sensor"]
         integ = [o for o in objects if o.tag == "integrator"]
         scene["integrator"] = integrator(integ[0] if integ else None, self.ctx, self.limits.max_depth)
@@ -106,9 +104,6 @@ class _MitsubaImport:
             camera = framing_camera(self.bounds, film["width"], film["height"])
             self.warnings.append(f"{self.label} has no sensor: added a camera that frames the whole scene")
         scene["camera"] = camera
-        if deferred:
-            self._mesh_bounds()
-            scene["lights"] += [make() for make in deferred]
         ensure_light(scene, self.warnings, self.label)
         apply_options(scene, self.options, self.warnings)
         return ImportResult(scene=scene, files=self.files, warnings=self.warnings)
