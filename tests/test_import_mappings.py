@@ -146,8 +146,10 @@ def test_mitsuba_spot_directional_thinlens_orthographic(tmp_path):
     ortho = _xml(body, tmp_path, camera="ortho").scene["camera"]
     assert ortho["type"] == "orthographic" and ortho["scale"] == pytest.approx(1.5) and ortho["eye"] == pytest.approx([0, 0, 5])
     validate_scene(r.scene)
-    with pytest.raises(ImportRefused, match="focus_distance"):
+    with pytest.raises(ImportRefused, match="needs aperture_radius"):
         _xml('<sensor type="thinlens"><float name="fov" value="30"/></sensor>', tmp_path)
+    with pytest.raises(ImportRefused, match="needs focus_distance > 0"):  # Mitsuba's default 0 focuses nowhere
+        _xml('<sensor type="thinlens"><float name="fov" value="30"/><float name="aperture_radius" value="0.1"/></sensor>', tmp_path)
 
 
 def test_mitsuba_scene_renders_as_the_hand_written_clfarm_scene_bit_for_bit(tmp_path):

@@ -112,7 +112,7 @@ def test_obj_shape_file_is_copied_and_ids_choose_the_camera(tmp_path):
     (tmp_path / "meshes" / "tri.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
     body = """<sensor type="perspective" id="a"><transform name="to_world">
 <lookat origin="0,0,5" target="0,0,0" up="0,1,0"/></transform></sensor>
-<sensor type="thinlens" id="b"><float name="focus_distance" value="9"/>
+<sensor type="thinlens" id="b"><float name="focus_distance" value="9"/><float name="aperture_radius" value="0.1"/>
 <transform name="to_world"><lookat origin="0,0,9" target="0,0,0" up="0,1,0"/></transform></sensor>
 <shape type="obj"><string name="filename" value="meshes/tri.obj"/><boolean name="flip_normals" value="true"/></shape>"""
     r = _xml(body, tmp_path, camera="b")

@@ -370,7 +370,9 @@ class _MitsubaImport:
             vertical_fov(fov, axis, width, height, sensor)  # checks the fov and its axis, naming the sensor
             camera = {**base, "fov": fov, "fov_axis": axis}
             if t == "thinlens":
-                radius = sensor.number("aperture_radius", 0.1)
+                if "aperture_radius" not in sensor.props:
+                    raise ImportRefused(f"{sensor.label()}: a thinlens needs aperture_radius (Mitsuba has no default)")
+                radius = sensor.number("aperture_radius", 0.0)
                 focus = sensor.number("focus_distance", 0.0)
                 if radius < 0.0:
                     raise ImportRefused(f"{sensor.label()}: aperture_radius {radius:g} must be >= 0")
