@@ -299,3 +299,25 @@ def test_hostile_animation_accessors_are_refused_before_decoding(tmp_path):
         with pytest.raises(ImportRefused, match="overrides.fps"):
             Options.from_overrides({"fps": bad})
     assert Options.from_overrides({"fps": 30}).fps == 30.0 and Options.from_overrides({}).fps == 24.0
+
+
+def test_a_moving_light_gets_an_exact_position_track_and_a_turning_one_a_resampled_direction(tmp_path):
+    d, _ = _animated_doc("LINEAR")
+    d["extensions"] = {"KHR_lights_punctual": {"lights": [{"type": "spot", "intensity": 683}, {"type": "directional"}]}}
+    d["nodes"] += [{"extensions": {"KHR_lights_punctual": {"light": 0}}}, {"extensions": {"KHR_lights_punctual": {"light": 1}}}]
+    spot, sun = len(d["nodes"]) - 2, len(d["nodes"]) - 1
+    d["scenes"][0]["nodes"] = [spot, sun]  # no mesh: only the lights move
+    d["animations"][0]["channels"] = [
+        {"sampler": 0, "target": {"node": spot, "path": "translation"}},
+        {"sampler": 1, "target": {"node": sun, "path": "rotation"}},
+    ]
+    r = _import(d, tmp_path)
+    scene = validate_scene(r.scene)
+    tracks = {t["target"]: t for t in r.scene["animation"]["tracks"]}
+    assert set(tracks) == {"lights[0].position", "lights[1].direction"}
+    assert tracks["lights[0].position"]["interpolation"] == "linear"
+    np.testing.assert_allclose([k["value"] for k in tracks["lights[0].position"]["keys"]], np.asarray(TRANSLATIONS, np.float32))
+    assert any("lights[1], directional" in w and "direction resampled" in w for w in r.warnings)
+    t = 16 / FPS  # frame 17
+    q = _spec_value("LINEAR", "rotation", TIMES, np.asarray(ROTATIONS, np.float32), t)
+    np.testing.assert_allclose(scene_at(scene, 17).lights[1].direction, tt.quaternion_matrix(_q(q))[:3, :3] @ [0, 0, -1], atol=1e-6)

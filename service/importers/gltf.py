@@ -186,7 +186,7 @@ class _GltfImport:
         self.images: dict[int, str] = {}
         self.moving: set[int] = set()  # nodes whose world matrix is animated
         self.camera_node: int | None = None
-        self.light_nodes: set[int] = set()
+        self.light_nodes: dict[int, int] = {}  # node -> its light's index in the scene's lights
 
     def run(self) -> ImportResult:
         _check_header(self.doc)
@@ -226,8 +226,9 @@ class _GltfImport:
         ]
         if self.camera_node is not None and self.camera_node in self.moving:
             tracks += animation.camera_tracks(self.camera_node, parents, rest)
-        for node in sorted(self.light_nodes & self.moving):
-            self.warnings.append(f"nodes[{node}]: an animated light is rendered at its rest pose (light tracks are not imported)")
+        for node, i in sorted(self.light_nodes.items()):
+            if node in self.moving:
+                tracks += animation.light_tracks(node, parents, rest, i, scene["lights"][i]["type"])
         if tracks:
             scene["animation"] = animation.animation_block(tracks)
         ensure_light(scene, self.warnings, self.label)
@@ -503,7 +504,7 @@ class _GltfImport:
     # -- lights ----------------------------------------------------------------------------
     def _lights(self, nodes) -> list[dict]:
         table = ((self.doc.get("extensions") or {}).get("KHR_lights_punctual") or {}).get("lights") or []
-        out = []
+        out: list[dict] = []
         for node_index, world in nodes:
             node = self.doc["nodes"][node_index]
             ref = (node.get("extensions") or {}).get("KHR_lights_punctual")
@@ -514,7 +515,7 @@ class _GltfImport:
             if not isinstance(index, int) or not 0 <= index < len(table) or not isinstance(table[index], dict):
                 raise ImportRefused(f"nodes[{node_index}].extensions.KHR_lights_punctual.light: {index!r} is not a light's index")
             light = table[index]
-            self.light_nodes.add(node_index)
+            self.light_nodes[node_index] = len(out)
             color = np.asarray(light.get("color", [1.0, 1.0, 1.0]), dtype=np.float64)[:3]
             intensity = float(light.get("intensity", 1.0))
             radiometric = (np.clip(color, 0.0, None) * max(intensity, 0.0) / LUMENS_PER_WATT).tolist()

@@ -31,7 +31,10 @@ clfarm animates fields of the scene at frames. The mapping:
   ``camera.target`` (and ``camera.up``): exact (as above) when the camera only
   translates; when it turns, resampled at every frame (clfarm's camera is
   eye/target/up, whose linear interpolation is no slerp: a warning).
-* Morph-target ``weights`` channels, and animated lights, are dropped (warning).
+* **Lights** (KHR_lights_punctual): ``lights[i].position`` exact as above;
+  a turning spot or directional light's ``lights[i].direction`` resampled at
+  every frame (warning).
+* Morph-target ``weights`` channels are dropped (warning).
 
 All counts are checked against the limits (``max_animation_keys``,
 ``max_frames``) before any key is decoded.
@@ -385,6 +388,42 @@ class AnimationImport:
             resampled["camera.target"].append({"frame": f, "value": (position + forward / np.linalg.norm(forward)).tolist()})
             resampled["camera.up"].append({"frame": f, "value": (up / np.linalg.norm(up)).tolist()})
         return [{"target": name, "interpolation": "linear", "keys": keys} for name, keys in resampled.items()]
+
+    def light_tracks(self, node: int, parents: dict[int, int | None], rest: dict[int, np.ndarray], index: int, kind: str) -> list[dict]:
+        """``lights[i].position`` (point, spot) and ``lights[i].direction`` (spot, directional: the node's −z) tracks."""
+        where = f"lights[{index}]"
+        turns = any(c.path == "rotation" for c in self.channels.get(node, [])) or self._ancestor_animated(node, parents)
+        exact = None
+        parent = parents[node]
+        if node in self.channels and not self._ancestor_animated(node, parents):
+            exact = self.exact_keys(node, np.eye(4) if parent is None else rest[parent])
+        tracks = []
+        if kind != "directional" and exact is not None:
+            mode, keys = exact
+            position = []
+            for k in keys:
+                key: dict = {"frame": k["frame"], "value": k["value"]["translate"]}
+                if mode == "hermite":
+                    key.update(in_tangent=k["in_tangent"]["translate"], out_tangent=k["out_tangent"]["translate"])
+                position.append(key)
+            tracks.append({"target": f"{where}.position", "interpolation": mode, "keys": position})
+        resample = (["position"] if kind != "directional" and exact is None else []) + (["direction"] if kind != "point" and turns else [])
+        if not resample:
+            return tracks
+        self.warnings.append(
+            f"nodes[{node}] ({where}, {kind}): {' and '.join(resample)} resampled at every frame "
+            "(exact at frames; between them linear, a direction not slerped)"
+        )
+        keys_of: dict[str, list[dict]] = {name: [] for name in resample}
+        for t in self.resample_times():
+            m = self.world_at(node, parents, float(t), rest)
+            f = self.frame(float(t))
+            if "position" in keys_of:
+                keys_of["position"].append({"frame": f, "value": m[:3, 3].tolist()})
+            if "direction" in keys_of:
+                d = m[:3, :3] @ np.array([0.0, 0.0, -1.0])
+                keys_of["direction"].append({"frame": f, "value": (d / np.linalg.norm(d)).tolist()})
+        return tracks + [{"target": f"{where}.{name}", "interpolation": "linear", "keys": keys} for name, keys in keys_of.items()]
 
     def _ancestor_animated(self, node: int, parents: dict[int, int | None]) -> bool:
         n = parents[node]
