@@ -132,6 +132,8 @@ def test_an_animated_parent_is_resampled_at_every_frame_and_exact_there(tmp_path
     d["nodes"][0]["children"] = [child]
     r = _import(d, tmp_path, fps=10)
     validate_scene(r.scene)
+    with pytest.raises(ImportRefused, match=r"animations\[0\]: its tracks \(2, .*\) hold 17 keys.*max_animation_keys=16"):
+        import_bytes("gltf", json.dumps(d).encode(), "a.gltf", FolderSource(tmp_path), Limits(max_animation_keys=16), Options(fps=10))
     tracks = {t["target"]: t for t in r.scene["animation"]["tracks"]}
     resampled = tracks["shapes[1].transform"]
     assert [k["frame"] for k in resampled["keys"]] == list(np.arange(1.0, 1 + 12.5 + 1))  # frames 1..14 at 10 fps

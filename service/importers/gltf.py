@@ -229,6 +229,12 @@ class _GltfImport:
         for node, i in sorted(self.light_nodes.items()):
             if node in self.moving:
                 tracks += animation.light_tracks(node, parents, rest, i, scene["lights"][i]["type"])
+        keys = sum(len(t["keys"]) for t in tracks)
+        if keys > self.limits.max_animation_keys:
+            raise ImportRefused(
+                f"animations[0]: its tracks ({len(tracks)}, resampled ones with a key per frame) hold {keys} keys, beyond the limit "
+                f"max_animation_keys={self.limits.max_animation_keys} (a lower --fps?)"
+            )
         if tracks:
             scene["animation"] = animation.animation_block(tracks)
         ensure_light(scene, self.warnings, self.label)
