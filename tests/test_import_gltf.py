@@ -12,6 +12,7 @@ from farm_fixtures import api_farm  # noqa: F401
 from gltf_builder import GltfBuilder, png_bytes, quad_builder
 
 from service.importers import FolderSource, Options, import_bytes, import_path
+from service.importers.gltf_materials import pbr_takes_textures
 from service.scene import validate_scene
 
 
@@ -52,7 +53,7 @@ def test_world_space_vertices_normals_uvs_match_trimesh(tmp_path):
             # trimesh flips glTF's v on load, as clfarm does: the same (u, v)
             np.testing.assert_allclose(uv, mesh.visual.uv, atol=1e-6)
             tex = result.scene["materials"][s["material"]]
-            kind = "reflectance" if tex["type"] == "diffuse" else "kd"
+            kind = {"diffuse": "reflectance", "blinn_phong": "kd"}.get(tex["type"], "base_color")
             assert tex[kind]["type"] == "image" and tex[kind]["file"] in result.files
 
 
@@ -66,8 +67,13 @@ def test_strips_fans_non_indexed_and_the_default_material(tmp_path):
     assert strip_shape["indices"] == [[0, 1, 2], [2, 1, 3], [2, 3, 4]]  # every other triangle turned to keep the winding
     assert fan_shape["indices"] == [[0, 1, 2], [0, 2, 3]]
     assert strip_shape["material"] == fan_shape["material"] == "gltf-default"
-    assert result.scene["materials"]["gltf-default"] == {"type": "diffuse", "reflectance": [1.0, 1.0, 1.0]}
-    assert any("the default material" in w for w in result.warnings)
+    assert result.scene["materials"]["gltf-default"] == {
+        "type": "gltf_pbr",
+        "base_color": [1.0, 1.0, 1.0],
+        "metallic": 1.0,
+        "roughness": 1.0,
+    }
+    assert any("the default material" in w and "doubleSided false" in w for w in result.warnings)
     assert any("no lights" in w for w in result.warnings) and result.scene["lights"][0]["type"] == "environment"
     validate_scene(result.scene)
 
@@ -102,10 +108,20 @@ def test_cameras_perspective_orthographic_and_choice_by_name(tmp_path):
     assert (result.scene["film"]["width"], result.scene["film"]["height"]) == (960, 480)
     ortho = _import(d, tmp_path, camera="ortho")
     c = ortho.scene["camera"]
-    distance = c["eye"][2] - 3.0
-    assert c["target"] == [0.0, 0.0, 3.0] and distance > 100
-    assert math.tan(math.radians(c["fov"]) / 2) * distance == pytest.approx(1.0)  # the same ymag at the camera's plane
-    assert any("orthographic" in w for w in ortho.warnings)
+    assert c == {
+        "type": "orthographic",
+        "eye": [0.0, 0.0, 3.0],
+        "target": [0.0, 0.0, 2.0],
+        "up": [0.0, 1.0, 0.0],
+        "film_height": 2.0,
+        "near": 0.1,
+        "far": 10.0,
+    }  # ymag is half the film's height
+    assert (ortho.scene["film"]["width"], ortho.scene["film"]["height"]) == (960, 480)  # xmag/ymag = 2
+    assert not any("orthographic" in w for w in ortho.warnings)
+    squeezed = _import(d, tmp_path, camera="ortho", resolution=(16, 16))
+    assert any("orthographic" in w and "xmag/ymag" in w for w in squeezed.warnings)
+    validate_scene(ortho.scene)
     with pytest.raises(Exception, match="no camera of that name"):
         _import(d, tmp_path, camera="nope")
 
@@ -133,11 +149,18 @@ def test_lights_punctual_photometric_conversion(tmp_path):
     result = _import(d, tmp_path)
     point, spot, sun = result.scene["lights"]
     assert point == {"type": "point", "position": [1.0, 2.0, 3.0], "intensity": [1.0, 0.5, 0.0]}  # 683 cd = 1 W/sr
-    assert spot["intensity"] == [2.0, 2.0, 2.0] and any("spot" in w for w in result.warnings)
-    # the sun points down (-z turned to -y): a point light far above, E·d² = 0.01·d²
-    pos = np.asarray(sun["position"])
-    d_ = np.linalg.norm(pos - [0.5, 0.5, 0.0])
-    assert pos[1] > 100 and sun["intensity"][0] == pytest.approx(0.01 * d_**2, rel=1e-6)
+    assert spot == {
+        "type": "spot",
+        "position": [0.0, 4.0, 0.0],
+        "direction": [0.0, 0.0, -1.0],  # the node's -z
+        "intensity": [2.0, 2.0, 2.0],
+        "cutoff_angle": pytest.approx(math.degrees(0.5)),
+        "beam_width": 1e-3,  # innerConeAngle 0 (clfarm's beam is > 0)
+    }
+    assert any("spot" in w and "falloff" in w for w in result.warnings)
+    # the sun shines along the node's -z, turned to -y: 6.83 lux = 0.01 W/m²
+    assert sun["type"] == "directional" and sun["irradiance"] == [0.01, 0.01, 0.01]
+    np.testing.assert_allclose(sun["direction"], [0, -1, 0], atol=1e-12)
     validate_scene(result.scene)
 
 
@@ -165,8 +188,12 @@ def test_materials_textures_transform_emission(tmp_path):
     result = _import(d, tmp_path)
     (shape,) = result.scene["shapes"]
     mat = result.scene["materials"]["paint"]
-    assert mat["type"] == "blinn_phong" and mat["kd"] == {"type": "image", "file": "base.png", "colorspace": "srgb", "filter": "nearest"}
-    assert mat["exponent"] == pytest.approx(2 / 0.0625 - 2)
+    texture = {"type": "image", "file": "base.png", "colorspace": "srgb", "filter": "nearest"}
+    if pbr_takes_textures():  # the day gltf_pbr takes a texture the mapping is exact
+        assert mat == {"type": "gltf_pbr", "base_color": texture, "metallic": 0.0, "roughness": 0.5}
+    else:
+        assert mat["type"] == "blinn_phong" and mat["kd"] == texture
+        assert mat["exponent"] == pytest.approx(2 / 0.0625 - 2) and any("gltf_pbr takes no texture yet" in w for w in result.warnings)
     assert shape["emission"] == [3.0, 3.0, 3.0]
     # glTF uv (0, 1) -> transform (0.5, 2) -> clfarm v-up (0.5, -1)
     assert shape["uvs"][0] == [0.5, -1.0]
@@ -193,14 +220,16 @@ def test_transmission_is_a_dielectric_and_glb_images_are_extracted(tmp_path):
     result = _import(d, tmp_path)
     assert result.files["gltf-images/image0.png"].data == png
     glass = result.scene["materials"][result.scene["shapes"][1]["material"]]
-    assert glass == {"type": "dielectric", "ior": 1.33, "tint": [1.0, 1.0, 1.0]}
+    assert glass == {"type": "rough_dielectric", "roughness": 1.0, "ior": 1.33, "specular_transmittance": [1.0, 1.0, 1.0]}
+    assert any("thin-walled" in w for w in result.warnings)
 
 
 def test_import_equals_the_same_scene_written_as_clfarm_json(tmp_path):
     """The imported scene is the clfarm scene a user would write by hand for it (so its render is bit-identical)."""
     b = quad_builder()
     d = b.doc([b.node(mesh=0, translation=[0, 0, -1])])
-    d["materials"] = [{"name": "red", "pbrMetallicRoughness": {"baseColorFactor": [1, 0, 0, 1], "metallicFactor": 1, "roughnessFactor": 1}}]
+    pbr = {"baseColorFactor": [1, 0.5, 0, 1], "metallicFactor": 0.25, "roughnessFactor": 0.5}
+    d["materials"] = [{"name": "red", "doubleSided": True, "pbrMetallicRoughness": pbr}]
     d["meshes"][0]["primitives"][0]["material"] = 0
     d["cameras"] = [{"type": "perspective", "perspective": {"yfov": 1.0, "znear": 0.01}}]
     d["nodes"].append({"camera": 0, "translation": [0.5, 0.5, 1]})
@@ -211,7 +240,9 @@ def test_import_equals_the_same_scene_written_as_clfarm_json(tmp_path):
         "camera": {"eye": [0.5, 0.5, 1], "target": [0.5, 0.5, 0], "up": [0, 1, 0], "fov": math.degrees(1.0), "near": 0.01, "far": 1e4},
         "film": {"width": 16, "height": 16},
         "integrator": {"type": "path", "spp": 4, "max_depth": 8},
-        "materials": {"red": {"type": "diffuse", "reflectance": [1, 0, 0]}},
+        "materials": {
+            "red": {"type": "two_sided", "bsdf": {"type": "gltf_pbr", "base_color": [1, 0.5, 0], "metallic": 0.25, "roughness": 0.5}}
+        },
         "shapes": [
             {
                 "type": "mesh",
@@ -257,7 +288,7 @@ def test_rest_import_of_a_glb_stores_its_embedded_image_as_an_asset(api_farm, tm
     resp = c.http.post("/v1/jobs", json={"import": {"format": "gltf", "asset": sha, "name": "q.glb"}, "overrides": {"spp": 1}})
     assert resp.status_code == 201, resp.text
     scene = c.http.get(f"/v1/jobs/{resp.json()['id']}/scene").json()
-    kd = scene["materials"]["green"]["kd"]
+    kd = scene["materials"]["green"]["base_color" if pbr_takes_textures() else "kd"]
     assert kd["asset"] == hashlib.sha256(png).hexdigest() and kd["format"] == "png"
     assert scene["name"] == "q.glb" and any("no lights" in w for w in resp.json()["warnings"])
     # hostile: a file name leaving the folder, an accessor past its buffer -> 422 naming them

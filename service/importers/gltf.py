@@ -17,18 +17,23 @@ works on the parsed JSON document. In order:
    clfarm's v-up convention, KHR_texture_transform of the base colour texture
    baked in); triangle strips and fans triangulated; a node whose matrix
    mirrors (negative determinant) has its winding reversed, as glTF says.
-   Points and lines are skipped with a warning; COLOR_0 and TANGENT are not used.
+   Points and lines are skipped with a warning; COLOR_0 (clfarm has no
+   per-vertex colour) and TANGENT are not used. A node that an animation moves
+   keeps its vertices in object space, placed by its rest world matrix as the
+   shape's ``transform`` (`gltf_animation` makes the track).
 5. Materials: `gltf_materials` (the mapping table). Images become files
    beside the scene (a ``.glb``'s or a data: URI's bytes extracted).
 6. The camera: ``--camera NAME`` (a camera's or its node's name), else the
-   first in the tree; orthographic is approximated by a distant narrow
-   perspective camera (warning); none: a camera framing the whole scene.
+   first in the tree; perspective (yfov along y) and orthographic (film
+   height 2·ymag) map exactly; none: a camera framing the whole scene.
 7. KHR_lights_punctual, photometric → radiometric at 683 lm/W: a point or
    spot light of intensity I cd has radiant intensity ``color·I/683`` W/sr; a
-   directional light of E lux has irradiance ``color·E/683`` W/m², rendered
-   as a point light far away (1000 scene radii) of intensity E·d². Spot cones
-   and ``range`` are dropped (warnings). No light at all: a white constant
-   environment (warning).
+   directional light of E lux is a ``directional`` light of irradiance
+   ``color·E/683`` W/m² along the node's −z. A spot keeps its cone edges; its
+   falloff's shape differs (warning). ``range`` is dropped (warning). No light
+   at all: a white constant environment (warning).
+8. Animations: `gltf_animation` (the first animation → the scene's
+   ``animation`` tracks; ``--fps``).
 """
 
 from __future__ import annotations
@@ -43,6 +48,7 @@ import pygltflib
 
 from ..scene import Limits
 from .errors import ImportRefused
+from .gltf_animation import AnimationImport
 from .gltf_checks import Layout, accessor_layout, buffer_bytes, data_uri_bytes, decode_accessor, decode_indices, element, integer
 from .gltf_materials import map_material
 from .result import DEFAULT_FILM, Bounds, FileEntry, ImportResult, Options, apply_options, ensure_light, framing_camera
@@ -178,6 +184,9 @@ class _GltfImport:
         self.bounds = Bounds()
         self.buffers: dict[int, bytes] = {}
         self.images: dict[int, str] = {}
+        self.moving: set[int] = set()  # nodes whose world matrix is animated
+        self.camera_node: int | None = None
+        self.light_nodes: dict[int, int] = {}  # node -> its light's index in the scene's lights
 
     def run(self) -> ImportResult:
         _check_header(self.doc)
@@ -186,21 +195,48 @@ class _GltfImport:
             if name not in SUPPORTED_EXTENSIONS:
                 self.warnings.append(f"extensionsUsed[{i}]: the optional extension '{name}' is not supported; ignored")
         nodes = walk_nodes(self.doc)
+        parents = parent_map(self.doc, nodes)
+        rest = dict(nodes)
         plan = self._plan(nodes)  # every check before any decoding
-        for layout in {lay.buffer for item in plan for lay in item[3].values() if lay is not None} - {None}:
+        animation = AnimationImport(self.doc, self.limits, self.options.fps, self.warnings, lambda lay: decode_accessor(lay, self.buffers))
+        animation.check(set(rest))
+        used = {lay.buffer for item in plan for lay in item[3].values() if lay is not None} | animation.buffers()
+        for layout in used - {None}:
             self.buffers[layout] = buffer_bytes(self.doc, layout, self.blob, self.source.read)
+        animation.read()
+        self.moving = animation.moving(parents)
         materials: dict[str, dict] = {}
         mapped_cache: dict = {}
         shapes = []
+        shape_nodes = []
         for node_index, world, where, layouts, prim in plan:
             shape = self._shape(node_index, world, where, layouts, prim, materials, mapped_cache)
             if shape is not None:
                 shapes.append(shape)
+                shape_nodes.append(node_index)
         scene: dict = {"name": self._name(), "materials": materials, "shapes": shapes, "lights": []}
         camera, film = self._camera(nodes)
         scene["camera"], scene["film"] = camera, film
         scene["lights"] = self._lights(nodes)
         scene["integrator"] = {"type": "path", "spp": 64, "max_depth": 8}
+        tracks = [
+            animation.transform_track(node, parents, rest, f"shapes[{i}].transform")
+            for i, node in enumerate(shape_nodes)
+            if node in self.moving
+        ]
+        if self.camera_node is not None and self.camera_node in self.moving:
+            tracks += animation.camera_tracks(self.camera_node, parents, rest)
+        for node, i in sorted(self.light_nodes.items()):
+            if node in self.moving:
+                tracks += animation.light_tracks(node, parents, rest, i, scene["lights"][i]["type"])
+        keys = sum(len(t["keys"]) for t in tracks)
+        if keys > self.limits.max_animation_keys:
+            raise ImportRefused(
+                f"animations[0]: its tracks ({len(tracks)}, resampled ones with a key per frame) hold {keys} keys, beyond the limit "
+                f"max_animation_keys={self.limits.max_animation_keys} (a lower --fps?)"
+            )
+        if tracks:
+            scene["animation"] = animation.animation_block(tracks)
         ensure_light(scene, self.warnings, self.label)
         apply_options(scene, self.options, self.warnings)
         return ImportResult(scene=scene, files=self.files, warnings=self.warnings)
@@ -259,7 +295,10 @@ class _GltfImport:
                     if lay.count != nv:
                         raise ImportRefused(f"{where}.attributes.{name}: {lay.count} elements, but POSITION has {nv}")
                 if "COLOR_0" in attrs:
-                    self.warnings.append(f"{where}.attributes.COLOR_0: vertex colours dropped (not supported yet)")
+                    self.warnings.append(
+                        f"{where}.attributes.COLOR_0: vertex colours dropped (clfarm's meshes carry no per-vertex colour; "
+                        "the material's base colour alone is rendered)"
+                    )
                 if prim.get("indices") is not None:
                     layouts["indices"] = accessor_layout(
                         self.doc, prim["indices"], f"{where}.indices", ("SCALAR",), INDEX, 3 * limits.max_triangles
@@ -302,9 +341,15 @@ class _GltfImport:
         if not np.all(np.isfinite(p_world)) or np.abs(p_world).max() > bound:
             raise ImportRefused(f"{where}.attributes.POSITION: world-space positions are beyond the limit max_coordinate={bound}")
         self.bounds.add(p_world)
-        shape: dict = {"type": "mesh", "name": f"nodes[{node_index}] {where}", "vertices": p_world.tolist(), "indices": tris.tolist()}
+        moving = node_index in self.moving  # object space, placed by a transform that its track animates
+        shape: dict = {"type": "mesh", "name": f"nodes[{node_index}] {where}", "vertices": (pos if moving else p_world).tolist()}
+        shape["indices"] = tris.tolist()
+        if moving:
+            shape["transform"] = [{"matrix": world.tolist()}]
         if "NORMAL" in layouts:
-            n = decode_accessor(layouts["NORMAL"], self.buffers) @ np.linalg.inv(world[:3, :3])
+            n = decode_accessor(layouts["NORMAL"], self.buffers)
+            if not moving:
+                n = n @ np.linalg.inv(world[:3, :3])
             length = np.linalg.norm(n, axis=1, keepdims=True)
             shape["normals"] = np.where(length > 1e-20, n / np.maximum(length, 1e-30), [0.0, 0.0, 1.0]).tolist()
         mat_index = prim.get("material")
@@ -420,6 +465,7 @@ class _GltfImport:
             self.warnings.append(f"{self.label} has no camera: added one that frames the whole scene")
             return framing_camera(self.bounds, width, height), film
         node_index, world, cam_index, cam, _ = chosen
+        self.camera_node = node_index
         where = f"cameras[{cam_index}]"
         kind = cam.get("type")
         eye = world[:3, 3]
@@ -447,27 +493,24 @@ class _GltfImport:
                 raise ImportRefused(f"{where}.orthographic: xmag and ymag must be > 0")
             if self.options.resolution is None:
                 film["width"] = max(1, round(height * xmag / ymag))
-            radius = 1.0 if self.bounds.empty() else float(np.linalg.norm(self.bounds.hi - self.bounds.lo))
-            distance = 100.0 * max(radius, ymag)
-            back = eye - forward * distance
-            self.warnings.append(
-                f"{where} (orthographic): approximated by a perspective camera {distance:.4g} units behind it with the same ymag"
-            )
-            fov = math.degrees(2.0 * math.atan(ymag / distance))
-            return {
-                "eye": back.tolist(),
-                "target": eye.tolist(),
-                "up": up.tolist(),
-                "fov": fov,
-                "near": distance * 0.5,
-                "far": distance * 4,
-            }, film
+            if abs(film["width"] - film["height"] * xmag / ymag) > 0.5 + 1e-9:  # more than the rounding to whole pixels
+                self.warnings.append(
+                    f"{where} (orthographic): the film's aspect {film['width']}x{film['height']} is not xmag/ymag = {xmag:g}/{ymag:g}; "
+                    "the height 2·ymag is kept and the width follows from the film"
+                )
+            camera = {"type": "orthographic", "eye": eye.tolist(), "target": (eye + forward).tolist(), "up": up.tolist()}
+            camera["film_height"] = 2.0 * ymag
+            near, far = o.get("znear"), o.get("zfar")
+            if isinstance(near, (int, float)) and near > 0:
+                camera["near"] = float(near)
+                camera["far"] = float(far) if isinstance(far, (int, float)) and far > near else max(1e4, float(near) * 10)
+            return camera, film
         raise ImportRefused(f"{where}.type: {kind!r} is neither perspective nor orthographic")
 
     # -- lights ----------------------------------------------------------------------------
     def _lights(self, nodes) -> list[dict]:
         table = ((self.doc.get("extensions") or {}).get("KHR_lights_punctual") or {}).get("lights") or []
-        out = []
+        out: list[dict] = []
         for node_index, world in nodes:
             node = self.doc["nodes"][node_index]
             ref = (node.get("extensions") or {}).get("KHR_lights_punctual")
@@ -478,6 +521,7 @@ class _GltfImport:
             if not isinstance(index, int) or not 0 <= index < len(table) or not isinstance(table[index], dict):
                 raise ImportRefused(f"nodes[{node_index}].extensions.KHR_lights_punctual.light: {index!r} is not a light's index")
             light = table[index]
+            self.light_nodes[node_index] = len(out)
             color = np.asarray(light.get("color", [1.0, 1.0, 1.0]), dtype=np.float64)[:3]
             intensity = float(light.get("intensity", 1.0))
             radiometric = (np.clip(color, 0.0, None) * max(intensity, 0.0) / LUMENS_PER_WATT).tolist()
@@ -485,21 +529,53 @@ class _GltfImport:
             position = world[:3, 3]
             if light.get("range") is not None:
                 self.warnings.append(f"{where}.range: dropped (lights reach everywhere)")
-            if kind in ("point", "spot"):
-                if kind == "spot":
-                    self.warnings.append(f"{where} (spot): rendered as a point light; the cone dropped")
+            axis = world[:3, :3] @ np.array([0.0, 0.0, -1.0])  # spot and directional lights shine along the node's -z
+            axis /= max(float(np.linalg.norm(axis)), 1e-30)
+            if kind == "point":
                 out.append({"type": "point", "position": position.tolist(), "intensity": radiometric})
+            elif kind == "spot":
+                out.append(self._spot(light, where, position, axis, radiometric))
             elif kind == "directional":
-                direction = world[:3, :3] @ np.array([0.0, 0.0, -1.0])
-                direction /= max(float(np.linalg.norm(direction)), 1e-30)
-                centre = np.zeros(3) if self.bounds.empty() else (self.bounds.lo + self.bounds.hi) / 2
-                radius = 1.0 if self.bounds.empty() else max(float(np.linalg.norm(self.bounds.hi - self.bounds.lo)) / 2, 1e-3)
-                d = min(1000.0 * radius, self.limits.max_coordinate / 2)
-                out.append({"type": "point", "position": (centre - direction * d).tolist(), "intensity": [c * d * d for c in radiometric]})
-                self.warnings.append(f"{where} (directional): rendered as a point light {d:.4g} units away")
+                out.append({"type": "directional", "direction": axis.tolist(), "irradiance": radiometric})
             else:
                 raise ImportRefused(f"{where}.type: {kind!r} is not point, spot or directional")
         return out
+
+    def _spot(self, light: dict, where: str, position: np.ndarray, axis: np.ndarray, intensity: list[float]) -> dict:
+        """A glTF spot → clfarm's spot: the same axis, intensity and cone edges; the falloff's shape differs (warned)."""
+        spot = light.get("spot") or {}
+        inner = float(spot.get("innerConeAngle", 0.0))
+        outer = float(spot.get("outerConeAngle", math.pi / 4.0))
+        if not 0.0 < outer <= math.pi / 2.0 + 1e-9:
+            raise ImportRefused(f"{where}.spot.outerConeAngle: {outer:g} must lie in (0, π/2]")
+        if not 0.0 <= inner < outer:
+            raise ImportRefused(f"{where}.spot.innerConeAngle: {inner:g} must lie in [0, outerConeAngle)")
+        cutoff = min(math.degrees(outer), 90.0)
+        beam = max(math.degrees(inner), 1e-3)
+        self.warnings.append(
+            f"{where} (spot): glTF's falloff ((cos θ − cos outer)/(cos inner − cos outer))² from innerConeAngle "
+            f"{math.degrees(inner):.4g}° to outerConeAngle {cutoff:.4g}° rendered as clfarm's ramp linear in θ "
+            "between the same angles (full inside the inner cone, 0 outside the outer in both)"
+        )
+        return {
+            "type": "spot",
+            "position": position.tolist(),
+            "direction": axis.tolist(),
+            "intensity": intensity,
+            "cutoff_angle": cutoff,
+            "beam_width": beam,
+        }
+
+
+def parent_map(doc: dict, nodes: list[tuple[int, np.ndarray]]) -> dict[int, int | None]:
+    """Each drawn node's parent (None for a root); `walk_nodes` has refused cycles and second parents."""
+    drawn = {index for index, _ in nodes}
+    parents: dict[int, int | None] = dict.fromkeys(drawn)
+    for index in drawn:
+        for child in doc["nodes"][index].get("children") or []:
+            if child in drawn:
+                parents[child] = index
+    return parents
 
 
 def triangulate(idx: np.ndarray, mode: int) -> np.ndarray:
