@@ -26,11 +26,8 @@ def test_events_preview_and_one_scene_build_per_job_per_worker(shared_farm):
     scene = tiny_scene(width=64, height=32, spp=slow_spp(0.3), seed=2)
     jid = shared_farm.client.submit(scene)["id"]
     kinds, progress, preview_seen = [], [], False
-    preparing: dict[str, list] = {}  # worker -> the preparation steps it reported, in order
     for kind, data in shared_farm.client.events(jid):
         kinds.append(kind)
-        if kind == "preparing":
-            preparing.setdefault(data["worker"], []).append((data["step"], data["steps"], data["phase"]))
         if kind == "progress":
             progress.append(data["done"])
             if 1 <= data["done"] < 8 and not preview_seen:
@@ -45,12 +42,19 @@ def test_events_preview_and_one_scene_build_per_job_per_worker(shared_farm):
     assert job["state"] == "done" and job["stage"] == "tiles"
     used = {t["worker"] for t in job["tiles"]}
     assert len(used) == 2, "two idle workers share one frame"
-    # Each worker announced its scene preparation, step by step, before its first tile was done.
+    # Each worker announced its scene preparation, step by step, before its first tile was done
+    # (the whole history: the first steps may come before the stream above connected).
+    preparing: dict[str, list] = {}  # worker -> the preparation steps it reported, in order
+    history = []
+    for kind, data in shared_farm.client.events(jid, after="0-0"):
+        history.append((kind, data))
+        if kind == "preparing":
+            preparing.setdefault(data["worker"], []).append((data["step"], data["steps"], data["phase"]))
     assert set(preparing) == used
     for steps in preparing.values():
         assert steps == [(0, 3, "scene"), (1, 3, "bvh"), (2, 3, "programs")]
-    first_done = kinds.index("progress")
-    assert kinds.index("preparing") < first_done
+    first_done = next(i for i, (k, d) in enumerate(history) if k == "tile" and d.get("state") == "done")
+    assert [k for k, _ in history].index("preparing") < first_done
     tile = shared_farm.client.http.get(f"/v1/jobs/{jid}/tiles/3.exr")
     assert tile.status_code == 200 and tile.content[:4] == b"v/1\x01"
     png = shared_farm.client.http.get(f"/v1/jobs/{jid}/preview.png")
