@@ -2,7 +2,7 @@
 
 Every change to the queue's state is one of these scripts, so that it is atomic
 and reports itself (an event on the job's stream) in the same step. Every script
-gets the key prefix as ``ARGV[1]``; the prelude (then ``lua/frame_helpers.lua``, a sequence's frames) binds it (``P``), reads the Redis
+gets the key prefix as ``ARGV[1]``; the prelude (then ``lua/job_gates.lua`` and ``lua/frame_helpers.lua``) binds it (``P``), reads the Redis
 clock once (``NOW``, ms) and defines the helpers the scripts share (key names,
 state changes, enqueueing, the queue's heartbeat ``touch``).
 
@@ -22,9 +22,6 @@ from functools import cache
 from importlib import resources
 
 from redis.commands.core import Script
-
-PRELUDES = ("prelude", "frame_helpers")
-"""The files every script starts with, in order (the shared helpers; a sequence's frames)."""
 
 SCRIPT_NAMES = (
     "submit",
@@ -53,8 +50,8 @@ SCRIPT_NAMES = (
 )
 
 
-PRELUDES = ("prelude", "job_gates")
-"""The files every script starts with, in order (shared helpers; no script of their own)."""
+PRELUDES = ("prelude", "job_gates", "frame_helpers")
+"""The files every script starts with, in order (shared helpers, the job gates, a sequence's frames; no script of their own)."""
 
 
 @cache
