@@ -1,7 +1,7 @@
 """HTTP conventions of the API, over real HTTP against a real farm (Redis, uvicorn, one worker):
 
 * ``If-None-Match`` with a result's ETag is a 304 (the EXR, the preview, a tile); a stale
-  ETag gets the 200; ``Cache-Control`` is immutable on finished results, no-cache on a
+  ETag gets the 200; ``Cache-Control`` is private, no-cache on finished results (a refine rewrites them), no-cache on a
   preview that can still change;
 * ``HEAD`` answers every GET route of the app with the GET's status and headers, no body;
 * error bodies are problem details (``application/problem+json``: type, title, status,
@@ -57,12 +57,12 @@ def unfinished_job(http):
 
 # -- ETag, If-None-Match, Cache-Control ---------------------------------------------------------
 @pytest.mark.parametrize("result", ["image.exr", "preview.png", "tiles/1.exr"])
-def test_a_finished_result_is_immutable_and_its_etag_gives_304(http, done_job, result):
+def test_a_finished_result_is_revalidated_and_its_etag_gives_304(http, done_job, result):
     url = f"/v1/jobs/{done_job}/{result}"
     first = http.get(url)
     assert first.status_code == 200 and first.content
     etag = first.headers["etag"]
-    assert first.headers["cache-control"] == "private, max-age=31536000, immutable"
+    assert first.headers["cache-control"] == "private, no-cache"  # a refine rewrites it under the same URL
     for same in (etag, f"W/{etag}", f'"stale", {etag}', "*"):
         again = http.get(url, headers={"If-None-Match": same})
         assert again.status_code == 304, (same, again.status_code)

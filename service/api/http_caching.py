@@ -10,10 +10,13 @@ ETag gets the ``200`` and the new one (`ConditionalGet`, for every route).
 
 ``Cache-Control`` says how long a copy stays good:
 
-* `IMMUTABLE` (``private, max-age=31536000, immutable``): a finished job's EXR
-  and preview, a stored tile, a photon map, an asset (content-addressed). They
-  do not change under their URL once they exist. ``private``: they are a
-  user's, behind a token; no shared cache keeps them.
+* `IMMUTABLE` (``private, max-age=31536000, immutable``): a photon map, an
+  asset (content-addressed). They do not change under their URL once they
+  exist. ``private``: they are a user's, behind a token; no shared cache keeps them.
+* `RESULT` (``private, no-cache``): a finished job's EXR and preview and its
+  stored tiles. They stay the same until the job is refined (``POST
+  .../refine`` renders more samples into the same URLs), so a client keeps
+  its copy and revalidates it with its ETag: a ``304`` costs no body.
 * `REVALIDATE` (``no-cache``): a running job's preview, which changes with
   every finished tile: a client may keep it but asks (with its ETag) each
   time, and gets a ``304`` until a tile lands.
@@ -29,6 +32,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from .head_requests import send_start_only
 
 IMMUTABLE = "private, max-age=31536000, immutable"
+RESULT = "private, no-cache"
 REVALIDATE = "no-cache"
 
 # Sent with a 304 as they would be with the 200 (RFC 9110 §15.4.5); the body's own headers are not.

@@ -22,7 +22,7 @@ from ...protocol.tile_result import TileResult
 from ...scene.tiles import splat_region
 from ...users import User
 from ..deps import ApiError, Farm, current_user, error_responses, get_farm, require_client, require_worker
-from ..http_caching import IMMUTABLE, REVALIDATE, etag_of
+from ..http_caching import RESULT, REVALIDATE, etag_of
 from ..uploads import fence_is_current, fence_query, read_body
 from .frames import sequence_preview
 from .jobs import JobPath, _job_or_404
@@ -55,7 +55,7 @@ def get_image(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User 
     path = farm.storage.image_path(job_id)
     if job.state != JobState.done or not path.is_file():
         raise ApiError(409, f"job {job_id} is {job.state.value}; the image exists once it is done")
-    return FileResponse(path, media_type="image/x-exr", filename=f"{job_id}.exr", headers={"Cache-Control": IMMUTABLE})
+    return FileResponse(path, media_type="image/x-exr", filename=f"{job_id}.exr", headers={"Cache-Control": RESULT})
 
 
 @router.get(
@@ -69,7 +69,7 @@ def get_preview(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: Use
         return sequence_preview(farm, job)
     stored = farm.storage.preview_path(job_id)
     if job.state == JobState.done and stored.is_file():
-        return FileResponse(stored, media_type="image/png", headers={"Cache-Control": IMMUTABLE})
+        return FileResponse(stored, media_type="image/png", headers={"Cache-Control": RESULT})
     png = farm.assembler.preview_png(job_id, job.counts.total)
     if png is None:
         raise ApiError(404, f"job {job_id} not found")
@@ -90,7 +90,7 @@ def get_tile(job_id: str = JobPath, tile: int = TilePath, farm: Farm = Depends(g
     path = farm.storage.tile_path(job_id, tile)
     if not path.is_file():
         raise ApiError(409, f"tile {tile} of job {job_id} is not done yet")
-    return FileResponse(path, media_type="image/x-exr", filename=f"{job_id}-{tile}.exr", headers={"Cache-Control": IMMUTABLE})
+    return FileResponse(path, media_type="image/x-exr", filename=f"{job_id}-{tile}.exr", headers={"Cache-Control": RESULT})
 
 
 @router.put(
