@@ -496,6 +496,7 @@
     const state = badge('queued', '…');
     const sub = h('span', { class: 'sub mono' }, id);
     const stage = h('span', { class: 'sub', hidden: true });
+    const waiting = h('span', { class: 'sub', id: 'job-waiting', hidden: true });
     const cancel = h('button', { class: 'danger', 'data-action': 'cancel', hidden: true, onclick: () => act('cancel', cancel) }, 'Cancel');
     const retry = h('button', { 'data-action': 'retry', hidden: true, onclick: () => act('retry', retry) }, 'Retry');
     const del = h('button', { class: 'danger', 'data-action': 'delete', hidden: true, onclick: () => remove() }, 'Delete');
@@ -529,7 +530,7 @@
 
     root.append(
       h('div', { class: 'crumb' }, h('a', { href: '#/' }, 'Jobs'), ' / '),
-      h('div', { class: 'page-head' }, title, state, stage, sub,
+      h('div', { class: 'page-head' }, title, state, stage, waiting, sub,
         h('div', { class: 'actions' }, cancel, retry, del, exr)),
       errorBox,
       h('div', { class: 'job-grid' },
@@ -624,6 +625,8 @@
       cancel.hidden = !ACTIVE.has(job.state);
       retry.hidden = !RETRYABLE.has(job.state);
       del.hidden = job.state === 'assembling';
+      waiting.hidden = !job.waiting_for;
+      setText(waiting, job.waiting_for ? `waiting: ${job.waiting_for}` : '');
       exr.classList.toggle('disabled', job.state !== 'done');
       exr.setAttribute('aria-disabled', String(job.state !== 'done'));
       errorBox.hidden = !job.error;
