@@ -63,6 +63,8 @@ services:
       CLFARM_URL: http://api:8000
       CLFARM_LEASE_SECONDS: "30"
       CLFARM_WORKER_TOKEN: ${CLFARM_WORKER_TOKEN:-}
+      # Tags of these workers (big-mem,avx512): jobs submitted with --require-tags go only to workers with them all.
+      CLFARM_WORKER_TAGS: ${CLFARM_WORKER_TAGS:-}
       POCL_CACHE_DIR: /var/cache/clfarm/pocl
       OPENBLAS_NUM_THREADS: "1"
       CLFARM_ASSET_CACHE_DIR: /var/cache/clfarm/assets
