@@ -104,11 +104,11 @@ async def submit_job(
     submission: Submission = Depends(get_submission),
     user: User = Depends(current_user),
 ) -> SubmitResult:
-    try:
+    body = await read_body(request, farm.settings.max_scene_bytes, "scene", " (max_scene_bytes)")
+    try:  # after the body: a reply before it is read would leave the client's upload cut off
         tags = parse_tags(require_tags, "require_tags")
     except ValueError as e:
         raise ApiError(422, "the request is invalid", [str(e)]) from None
-    body = await read_body(request, farm.settings.max_scene_bytes, "scene", " (max_scene_bytes)")
     from starlette.concurrency import run_in_threadpool
 
     try:
