@@ -574,6 +574,7 @@
     const state = badge('queued', '…');
     const sub = h('span', { class: 'sub mono' }, id);
     const stage = h('span', { class: 'sub', hidden: true });
+    const waiting = h('span', { class: 'sub', id: 'job-waiting', hidden: true });
     const cancel = h('button', { class: 'danger', 'data-action': 'cancel', hidden: true, onclick: () => act('cancel', cancel) }, 'Cancel');
     const retry = h('button', { 'data-action': 'retry', hidden: true, onclick: () => act('retry', retry) }, 'Retry');
     const del = h('button', { class: 'danger', 'data-action': 'delete', hidden: true, onclick: () => remove() }, 'Delete');
@@ -623,7 +624,7 @@
 
     root.append(
       h('div', { class: 'crumb' }, h('a', { href: '#/' }, 'Jobs'), ' / '),
-      h('div', { class: 'page-head' }, title, state, stage, sub,
+      h('div', { class: 'page-head' }, title, state, stage, waiting, sub,
         h('div', { class: 'actions' }, cancel, retry, del, exr)),
       errorBox,
       h('div', { class: 'job-grid' },
@@ -719,6 +720,8 @@
       cancel.hidden = !ACTIVE.has(job.state);
       retry.hidden = !RETRYABLE.has(job.state);
       del.hidden = job.state === 'assembling';
+      waiting.hidden = !job.waiting_for;
+      setText(waiting, job.waiting_for ? `waiting: ${job.waiting_for}` : '');
       const exrReady = isSeq() ? !!(frames && frames.frames[shown] && frames.frames[shown].state === 'done') : job.state === 'done';
       if (isSeq()) {
         exr.href = `/v1/jobs/${id}/frames/${frameNo(shown)}/image.exr`;
