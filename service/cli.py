@@ -125,7 +125,7 @@ def _fail_on_errors(fn):
             console.print(f"[red]{e}[/]")
             raise typer.Exit(EXIT_BAD_INPUT) from None
         except FrameRangeError as e:  # --frames, --frame, an -o pattern
-            console.print(f"[red]{e}[/]", markup=True, highlight=False)
+            console.print(str(e), style="red", markup=False, highlight=False)  # the user's text may hold [ ]
             raise typer.Exit(EXIT_BAD_INPUT) from None
         except ValueError as e:  # a file the scene names does not parse (mesh, texture, volume grid)
             from .scene.meshfile import MeshFileError

@@ -241,3 +241,34 @@ def test_cli_submit_frames_wait_retry_frame_and_fetch_one_frame(shared_farm, tmp
     assert "frames 2/2 done (frames 2-4x2, 4 tiles each" in " ".join(status.stdout.split()), status.stdout
     r = shared_farm.client.http.post(f"/v1/jobs/{jid}/frames/3/retry")
     assert r.status_code == 404 and "frame: 3 is not a frame" in r.json()["detail"]
+
+
+def test_a_sequence_survives_an_api_restart_and_a_redis_restart(farm_factory, tmp_path):
+    from farm_fixtures import slow_spp
+
+    scene = camera_sequence(width=16, height=16, tile=8, spp=slow_spp(0.2, tile=8), frames=6)
+    farm = farm_factory(workers=1, lease=3.0)
+    farm.wait_workers(1)
+    jid = farm.client.submit(scene)["id"]
+
+    def wait_frames(n: int) -> None:
+        deadline = time.monotonic() + 60
+        while farm.client.job(jid, tiles=False)["frames_done"] < n:
+            assert time.monotonic() < deadline, farm.client.job(jid, tiles=False)
+            time.sleep(0.05)
+
+    wait_frames(1)
+    farm.stop_api()
+    time.sleep(1.0)  # the worker renders on; its upload retries with backoff
+    farm.start_api()
+    wait_frames(3)
+    assert farm.client.job(jid, tiles=False)["state"] == "running", "the restarts must land mid-sequence"
+    farm.redis.stop()  # SHUTDOWN: the AOF is flushed
+    time.sleep(0.5)
+    farm.redis.start()
+    job = farm.wait_job(jid, timeout=90)
+    assert job["state"] == "done" and job["frames_done"] == 6, job
+    for k in range(1, 7):
+        out = tmp_path / f"f{k}.exr"
+        farm.client.fetch_frame(jid, k, out)
+        assert_frame_is_the_still(out, scene, k)
