@@ -79,3 +79,15 @@ def test_retry_frame_of_a_done_job_and_its_refusals(queue):
     assert queue.delete("seq000") == "assembling"
     queue.finish_assembly("seq000", 1.0)
     assert queue.delete("seq000") == "ok" and queue.frame_marks("seq000") == {}
+
+
+def test_cancel_of_a_sequence_stops_every_frame(queue):
+    submit(queue)
+    task = queue.claim("w1")[0]
+    queue.complete("seq000", task.tile, task.fence, "w1", 0.1)
+    assert queue.cancel("seq000") == "ok"
+    job = queue.get_job("seq000")
+    infos = frame_infos(job, queue.tiles_hash("seq000"), queue.frame_marks("seq000"))
+    assert [f.state.value for f in infos] == ["cancelled", "cancelled", "cancelled"]
+    assert [f.counts.done for f in infos] == [1, 0, 0]
+    assert queue.claim("w1")[0] is None, "nothing of it is handed out"
