@@ -274,6 +274,7 @@ def test_a_sequences_frame_strip_opens_a_frames_tile_map_and_plays(page, farm, r
     assert page.locator("#frame-strip .frame-thumb[data-state='done']").count() == 3
     assert page.locator("#tilemap .tile").count() == 4
     assert page.inner_text("[data-stat='frames'] .v") == "3 / 3"
+    assert "4 of 8 px per frame" in page.inner_text(".kv") and "3: 1–3" in page.inner_text(".kv")
     page.locator("#frame-strip .frame-thumb[data-frame='2']").click()
     wait_js(page, "document.querySelector(\"#frame-strip .frame-thumb[data-frame='2']\").classList.contains('sel')")
     wait_js(page, "document.querySelectorAll('#tilemap .tile.done').length === 4")

@@ -452,7 +452,13 @@
     const add = (k, v) => { if (v != null && v !== '') items.push(h('dt', null, k), h('dd', null, v)); };
     const f = scene.film || {};
     add('Resolution', `${f.width} × ${f.height} px` + (f.crop ? ` (crop ${f.crop.x0},${f.crop.y0} – ${f.crop.x1},${f.crop.y1})` : ''));
-    add('Tiles', `${job.counts.total} of ${f.tile_size} px` + (f.filter && f.filter.type ? ` · ${f.filter.type} filter` : ''));
+    const seq = job.frames > 1;
+    add('Tiles', `${seq ? job.frame_tiles : job.counts.total} of ${f.tile_size} px` + (seq ? ' per frame' : '')
+      + (f.filter && f.filter.type ? ` · ${f.filter.type} filter` : ''));
+    if (seq) {
+      const last = job.frame_start + (job.frames - 1) * job.frame_step;
+      add('Frames', `${job.frames}: ${job.frame_start}–${last}${job.frame_step !== 1 ? ` every ${job.frame_step}` : ''}`);
+    }
     const it = scene.integrator || {};
     add('Integrator', [it.type, it.spp != null ? `${it.spp} spp` : null, it.max_depth != null ? `depth ${it.max_depth}` : null]
       .filter(Boolean).join(' · '));
