@@ -17,6 +17,7 @@ from __future__ import annotations
 import os
 import re
 from collections.abc import AsyncIterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from .atomicfile import open_private, private_dir, tmp_name
@@ -46,31 +47,31 @@ class PreparedStore:
 
     async def put_stream(self, key: str, chunks: AsyncIterator[bytes], max_bytes: int) -> int:
         """Store an upload under ``key`` (replacing any entry), then evict past the capacity; its size."""
-        private_dir(self.dir)
-        tmp = tmp_name(self.dir / ".upload")
         size = 0
-        try:
-            with open_private(tmp) as f:
-                async for chunk in chunks:
-                    size += len(chunk)
-                    if size > max_bytes:
-                        raise TooLarge(max_bytes)
-                    f.write(chunk)
-            os.replace(tmp, self.path(key))
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
-        self.evict(keep=key)
+        with self._entry(key) as f:
+            async for chunk in chunks:
+                size += len(chunk)
+                if size > max_bytes:
+                    raise TooLarge(max_bytes)
+                f.write(chunk)
         return size
 
     def put_bytes(self, key: str, data: bytes) -> None:
         """Store ``data`` under ``key`` (atomically), then evict past the capacity."""
+        with self._entry(key) as f:
+            f.write(data)
+
+    @contextmanager
+    def _entry(self, key: str):
+        """A file to write the entry into: in place under ``key`` when the block ends (atomically,
+        then the eviction), removed if it raises."""
+        target = self.path(key)
         private_dir(self.dir)
         tmp = tmp_name(self.dir / ".upload")
         try:
             with open_private(tmp) as f:
-                f.write(data)
-            os.replace(tmp, self.path(key))
+                yield f
+            os.replace(tmp, target)
         except BaseException:
             tmp.unlink(missing_ok=True)
             raise
