@@ -63,7 +63,8 @@ def quad_builder() -> GltfBuilder:
 
 
 def png_bytes(width: int = 4, height: int = 4, rgb=(200, 10, 10)) -> bytes:
-    """A small PNG (OpenImageIO writes it: the test environment has no Pillow)."""
+    """A small PNG of one colour (``rgb``: 3 channels, or 4 with alpha), or of ``rgb`` an array
+    (height, width, channels) of 8-bit texels (OpenImageIO writes it: the test environment has no Pillow)."""
     import os
     import tempfile
 
@@ -72,8 +73,12 @@ def png_bytes(width: int = 4, height: int = 4, rgb=(200, 10, 10)) -> bytes:
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "t.png")
         out = oiio.ImageOutput.create(path)
-        out.open(path, oiio.ImageSpec(width, height, 3, oiio.UINT8))
-        out.write_image(np.tile(np.asarray(rgb, dtype=np.uint8), (height, width, 1)))
+        texels = np.asarray(rgb, dtype=np.uint8)
+        if texels.ndim == 1:
+            texels = np.tile(texels, (height, width, 1))
+        height, width, channels = texels.shape
+        out.open(path, oiio.ImageSpec(width, height, channels, oiio.UINT8))
+        out.write_image(np.ascontiguousarray(texels))
         out.close()
         with open(path, "rb") as f:
             return f.read()

@@ -12,7 +12,6 @@ from farm_fixtures import api_farm  # noqa: F401
 from gltf_builder import GltfBuilder, png_bytes, quad_builder
 
 from service.importers import FolderSource, Options, import_bytes, import_path
-from service.importers.gltf_materials import pbr_takes_textures
 from service.scene import validate_scene
 
 
@@ -53,8 +52,8 @@ def test_world_space_vertices_normals_uvs_match_trimesh(tmp_path):
             # trimesh flips glTF's v on load, as clfarm does: the same (u, v)
             np.testing.assert_allclose(uv, mesh.visual.uv, atol=1e-6)
             tex = result.scene["materials"][s["material"]]
-            kind = {"diffuse": "reflectance", "blinn_phong": "kd"}.get(tex["type"], "base_color")
-            assert tex[kind]["type"] == "image" and tex[kind]["file"] in result.files
+            tex = tex.get("bsdf", tex)
+            assert tex["base_color_texture"]["type"] == "image" and tex["base_color_texture"]["file"] in result.files
 
 
 def test_strips_fans_non_indexed_and_the_default_material(tmp_path):
@@ -189,15 +188,19 @@ def test_materials_textures_transform_emission(tmp_path):
     (shape,) = result.scene["shapes"]
     mat = result.scene["materials"]["paint"]
     texture = {"type": "image", "file": "base.png", "colorspace": "srgb", "filter": "nearest"}
-    if pbr_takes_textures():  # the day gltf_pbr takes a texture the mapping is exact
-        assert mat == {"type": "gltf_pbr", "base_color": texture, "metallic": 0.0, "roughness": 0.5}
-    else:
-        assert mat["type"] == "blinn_phong" and mat["kd"] == texture
-        assert mat["exponent"] == pytest.approx(2 / 0.0625 - 2) and any("gltf_pbr takes no texture yet" in w for w in result.warnings)
+    normal = dict(texture, colorspace="linear")  # a data texture: never sRGB-decoded
+    assert mat == {
+        "type": "gltf_pbr",
+        "base_color": [1.0, 1.0, 1.0],
+        "base_color_texture": texture,
+        "metallic": 0.0,
+        "roughness": 0.5,
+        "normal_map": normal,
+    }
     assert shape["emission"] == [3.0, 3.0, 3.0]
     # glTF uv (0, 1) -> transform (0.5, 2) -> clfarm v-up (0.5, -1)
     assert shape["uvs"][0] == [0.5, -1.0]
-    assert any("normalTexture" in w for w in result.warnings) and any("wrapS" in w for w in result.warnings)
+    assert any("wrapS" in w for w in result.warnings)
     assert result.files["base.png"].source_uri == "base.png"
 
 
@@ -288,7 +291,7 @@ def test_rest_import_of_a_glb_stores_its_embedded_image_as_an_asset(api_farm, tm
     resp = c.http.post("/v1/jobs", json={"import": {"format": "gltf", "asset": sha, "name": "q.glb"}, "overrides": {"spp": 1}})
     assert resp.status_code == 201, resp.text
     scene = c.http.get(f"/v1/jobs/{resp.json()['id']}/scene").json()
-    kd = scene["materials"]["green"]["base_color" if pbr_takes_textures() else "kd"]
+    kd = scene["materials"]["green"]["base_color_texture"]
     assert kd["asset"] == hashlib.sha256(png).hexdigest() and kd["format"] == "png"
     assert scene["name"] == "q.glb" and any("no lights" in w for w in resp.json()["warnings"])
     # hostile: a file name leaving the folder, an accessor past its buffer -> 422 naming them

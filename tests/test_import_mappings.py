@@ -264,28 +264,150 @@ def test_gltf_materials_map_field_for_field(tmp_path):
     assert mat == {"type": "rough_dielectric", "roughness": 0.3, "ior": 1.45, "specular_transmittance": [0.9, 1.0, 0.8]}
 
 
-def test_gltf_kept_warnings_alpha_normal_metallic_roughness_textures_and_vertex_colours(tmp_path):
+def _textured_doc(tmp_path, material: dict, images: int, tangents=None) -> dict:
+    """`_material_doc` with images t0.png.. (texture i = image i) and, given, a TANGENT accessor."""
     from gltf_builder import png_bytes
 
-    (tmp_path / "t.png").write_bytes(png_bytes())
-    d = _material_doc(
-        {
-            "alphaMode": "MASK",
-            "alphaCutoff": 0.3,
-            "normalTexture": {"index": 0},
-            "pbrMetallicRoughness": {"metallicRoughnessTexture": {"index": 0}},
-        }
-    )
-    d["images"], d["textures"] = [{"uri": "t.png"}], [{"source": 0}]
+    d = _material_doc(material)
+    for i in range(images):
+        (tmp_path / f"t{i}.png").write_bytes(png_bytes(2, 2, (40 * i, 100, 200, 128)))
+    d["images"] = [{"uri": f"t{i}.png"} for i in range(images)]
+    d["textures"] = [{"source": i} for i in range(images)]
+    if tangents is not None:
+        d = _with_tangents(d, tangents)
+    return d
+
+
+def _with_tangents(d: dict, tangents) -> dict:
+    import base64
+
+    blob = bytearray(base64.b64decode(d["buffers"][0]["uri"].split(",", 1)[1]))
+    data = np.asarray(tangents, dtype="<f4").tobytes()
+    d["bufferViews"].append({"buffer": 0, "byteOffset": len(blob), "byteLength": len(data)})
+    blob += data
+    d["buffers"][0] = {"byteLength": len(blob), "uri": "data:application/octet-stream;base64," + base64.b64encode(bytes(blob)).decode()}
+    d["accessors"].append({"bufferView": len(d["bufferViews"]) - 1, "componentType": 5126, "count": len(tangents), "type": "VEC4"})
+    d["meshes"][0]["primitives"][0]["attributes"]["TANGENT"] = len(d["accessors"]) - 1
+    return d
+
+
+def _image(i: int, colour: bool) -> dict:
+    return {"type": "image", "file": f"t{i}.png", "colorspace": "srgb" if colour else "linear"}
+
+
+def test_gltf_surface_maps_map_field_for_field(tmp_path):
+    material = {
+        "doubleSided": True,
+        "alphaMode": "MASK",
+        "alphaCutoff": 0.3,
+        "pbrMetallicRoughness": {
+            "baseColorFactor": [0.5, 0.6, 0.7, 0.6],
+            "metallicFactor": 0.8,
+            "roughnessFactor": 0.4,
+            "baseColorTexture": {"index": 0},
+            "metallicRoughnessTexture": {"index": 1},
+        },
+        "normalTexture": {"index": 2, "scale": 0.5},
+        "emissiveTexture": {"index": 3},
+        "emissiveFactor": [1, 0.5, 0.25],
+        "occlusionTexture": {"index": 1},
+    }
+    tangents = [[0, 2, 0, 1], [0, 1, 0, -1], [0, 1, 0, 1], [0, 1, 0, 1]]
+    d = _textured_doc(tmp_path, material, 4, tangents)
+    r = _gltf(d, tmp_path)
+    (mat,) = r.scene["materials"].values()
+    assert mat == {
+        "type": "two_sided",
+        "bsdf": {
+            "type": "gltf_pbr",
+            "base_color": [0.5, 0.6, 0.7],
+            "metallic": 0.8,
+            "roughness": 0.4,
+            "base_color_texture": _image(0, True),
+            "metallic_roughness_texture": _image(1, False),
+            "normal_map": _image(2, False),
+            "normal_scale": 0.5,
+            "opacity": _image(0, False),  # the base colour texture's alpha, read linear
+            "alpha_cutoff": 0.3 / 0.6,  # alpha_tex × 0.6 >= 0.3  <=>  alpha_tex >= 0.5
+        },
+    }
+    (shape,) = r.scene["shapes"]
+    assert shape["emission"] == [1.0, 0.5, 0.25] and shape["emission_texture"] == _image(3, True)
+    assert shape["tangents"] == [[0.0, 1.0, 0.0, 1.0], [0.0, 1.0, 0.0, -1.0], [0.0, 1.0, 0.0, 1.0], [0.0, 1.0, 0.0, 1.0]]
+    w = "\n".join(r.warnings)
+    assert "occlusionTexture: dropped" in w
+    for exact in ("normalTexture", "metallicRoughnessTexture", "emissiveTexture", "alphaMode", "baseColorFactor", "doubleSided"):
+        assert exact not in w, w
+    validate_scene(r.scene)
+    # a mirroring node: tangents turn with the matrix and w flips (the bitangent w·(N × T) keeps its direction)
+    d["nodes"][0]["scale"] = [-1, 1, 1]
+    (shape,) = _gltf(d, tmp_path).scene["shapes"]
+    assert shape["tangents"][1] == [0.0, 1.0, 0.0, 1.0] and shape["tangents"][0] == [0.0, 1.0, 0.0, -1.0]
+    # without a normal map the tangents are not carried
+    del d["materials"][0]["normalTexture"]
+    assert "tangents" not in _gltf(d, tmp_path).scene["shapes"][0]
+
+
+@pytest.mark.parametrize(
+    ("mode", "cutoff", "alpha", "textured", "opacity", "scene_cutoff"),
+    [
+        ("MASK", 0.5, 0.4, False, "cut", None),  # the constant alpha 0.4 < 0.5: cut out everywhere
+        ("MASK", 0.5, 0.6, False, None, None),  # 0.6 >= 0.5: opaque
+        ("MASK", 0.5, 0.4, True, "cut", None),  # alpha_tex would have to exceed 1
+        ("MASK", 0.0, 1.0, True, None, None),  # alpha >= 0 always: opaque
+        ("MASK", 0.25, 1.0, True, "tex", 0.25),
+        ("BLEND", None, 0.8, True, "tex", 0.5 / 0.8),  # BLEND: a mask at glTF's default cutoff
+        ("OPAQUE", 0.7, 0.1, True, None, None),  # the cutoff is ignored unless MASK
+    ],
+)
+def test_gltf_alpha_modes(tmp_path, mode, cutoff, alpha, textured, opacity, scene_cutoff):
+    from service.importers.gltf_materials import CUT_OUT
+
+    pbr: dict = {"baseColorFactor": [1, 1, 1, alpha]}
+    if textured:
+        pbr["baseColorTexture"] = {"index": 0}
+    material = {"alphaMode": mode, "pbrMetallicRoughness": pbr, **({"alphaCutoff": cutoff} if cutoff is not None else {})}
+    r = _gltf(_textured_doc(tmp_path, material, 1), tmp_path)
+    (mat,) = r.scene["materials"].values()
+    expect = {"cut": CUT_OUT, "tex": _image(0, False), None: None}[opacity]
+    assert mat.get("opacity") == expect and mat.get("alpha_cutoff") == scene_cutoff
+    assert ("alphaMode BLEND: rendered as MASK with alphaCutoff 0.5" in "\n".join(r.warnings)) == (mode == "BLEND")
+    validate_scene(r.scene)
+
+
+def test_gltf_texture_transforms_and_kept_warnings(tmp_path):
+    shift = {"KHR_texture_transform": {"offset": [0.5, 0.0], "scale": [2.0, 2.0]}}
+    material = {
+        "normalTexture": {"index": 0, "scale": -1.0},
+        "pbrMetallicRoughness": {"baseColorTexture": {"index": 0, "extensions": shift}, "metallicRoughnessTexture": {"index": 1}},
+        "extensions": {"KHR_materials_transmission": {"transmissionFactor": 1, "transmissionTexture": {"index": 1}}},
+    }
+    d = _textured_doc(tmp_path, material, 2)
     colours = len(d["accessors"])
     d["accessors"].append(dict(d["accessors"][1]))  # the normals' VEC3 floats, read as colours
     d["meshes"][0]["primitives"][0]["attributes"]["COLOR_0"] = colours
     r = _gltf(d, tmp_path)
     w = "\n".join(r.warnings)
-    assert "alphaMode MASK (alphaCutoff 0.3): rendered opaque" in w
-    assert "normalTexture: dropped" in w and "metallicRoughnessTexture: dropped" in w
+    assert "normalTexture.scale: -1 outside clfarm's [0, 100]; the normal map is dropped" in w
+    assert "baseColorTexture: dropped on a transmissive material" in w and "metallicRoughnessTexture: dropped on a transmissive" in w
+    assert "transmissionTexture: dropped" in w
+    # the metallic-roughness texture has no transform, the base colour's is baked: a warning names the former
+    assert "metallicRoughnessTexture: KHR_texture_transform ((0.0, 0.0), 0.0, (1.0, 1.0)) differs" in w
+    assert r.scene["shapes"][0]["uvs"][0] == [0.5, -1.0]  # glTF (0, 1) -> (0.5, 2) -> v-up (0.5, -1)
     assert "COLOR_0: vertex colours dropped (clfarm's meshes carry no per-vertex colour" in w
+    (mat,) = r.scene["materials"].values()
+    assert mat["type"] == "rough_dielectric" and "normal_map" not in mat
     validate_scene(r.scene)
+    # the same transform on every texture: exact, no warning; a normal map on a dielectric is kept
+    material["pbrMetallicRoughness"]["metallicRoughnessTexture"]["extensions"] = shift
+    material["normalTexture"] = {"index": 0, "extensions": shift}
+    r = _gltf(_textured_doc(tmp_path, material, 2), tmp_path)
+    assert not any("differs" in x for x in r.warnings)
+    (mat,) = r.scene["materials"].values()
+    assert mat["normal_map"] == _image(0, False) and r.scene["shapes"][0]["uvs"][0] == [0.5, -1.0]
+    material["normalTexture"]["extensions"] = {"KHR_texture_transform": {"offset": "x"}}
+    with pytest.raises(ImportRefused, match=r"materials\[0\].normalTexture.extensions.KHR_texture_transform"):
+        _gltf(_textured_doc(tmp_path, material, 2), tmp_path)
 
 
 def test_gltf_spot_cone_edges_and_refusals(tmp_path):

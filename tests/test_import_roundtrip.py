@@ -50,7 +50,7 @@ def test_import_then_submit_equals_submitting_the_original(shared_farm, tmp_path
 
     scene_b = shared_farm.client.http.get(f"/v1/jobs/{jb}/scene").json()  # the farm's own import of the uploaded original
     material = scene_b["materials"]["material0"]
-    texture = material.get("kd") or material["base_color"]  # blinn_phong until gltf_pbr takes a texture
+    texture = material.get("bsdf", material)["base_color_texture"]  # gltf_pbr (inside two_sided when doubleSided)
     assert texture["asset"] == hashlib.sha256((src / "tex" / "checks.png").read_bytes()).hexdigest()
     for jid in (ja, jb):
         assert clfarm("fetch", jid, "-o", tmp_path / f"{jid}.exr", env=env).returncode == 0

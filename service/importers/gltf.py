@@ -14,12 +14,12 @@ works on the parsed JSON document. In order:
    `gltf_checks` — before any buffer is read or any accessor decoded.
 4. Each primitive instance becomes an inline ``mesh`` in world space:
    positions, normals (the inverse transpose), TEXCOORD_0 (v flipped to
-   clfarm's v-up convention, KHR_texture_transform of the base colour texture
-   baked in); triangle strips and fans triangulated; a node whose matrix
-   mirrors (negative determinant) has its winding reversed, as glTF says.
+   clfarm's v-up convention, the material's KHR_texture_transform baked in);
+   triangle strips and fans triangulated; a node whose matrix mirrors (negative determinant) has its winding reversed, as glTF says.
    Points and lines are skipped with a warning; COLOR_0 (clfarm has no
-   per-vertex colour) and TANGENT are not used. A node that an animation moves
-   keeps its vertices in object space, placed by its rest world matrix as the
+   per-vertex colour) is dropped; TANGENT becomes the mesh's ``tangents`` where
+   the material has a normal map (glTF's layout is clfarm's). A node that an
+   animation moves keeps its vertices in object space, placed by its rest world matrix as the
    shape's ``transform`` (`gltf_animation` makes the track).
 5. Materials: `gltf_materials` (the mapping table). Images become files
    beside the scene (a ``.glb``'s or a data: URI's bytes extracted).
@@ -291,6 +291,8 @@ class _GltfImport:
                     layouts["TEXCOORD_0"] = accessor_layout(
                         self.doc, attrs["TEXCOORD_0"], f"{where}.attributes.TEXCOORD_0", ("VEC2",), UNORM, nv_max
                     )
+                if "TANGENT" in attrs and "NORMAL" in attrs:  # glTF: tangents without normals are ignored
+                    layouts["TANGENT"] = accessor_layout(self.doc, attrs["TANGENT"], f"{where}.attributes.TANGENT", ("VEC4",), FLOAT, nv_max)
                 for name, lay in layouts.items():
                     if lay.count != nv:
                         raise ImportRefused(f"{where}.attributes.{name}: {lay.count} elements, but POSITION has {nv}")
@@ -370,16 +372,36 @@ class _GltfImport:
             shape["emission"] = mapped.emission
             if mapped.emission_two_sided:
                 shape["emission_two_sided"] = True
+            if mapped.emission_texture is not None:
+                shape["emission_texture"] = mapped.emission_texture
         if "TEXCOORD_0" in layouts:
             uv = decode_accessor(layouts["TEXCOORD_0"], self.buffers)
-            if mapped.base_texture is not None:
-                uv = texture_transform(uv, mapped.base_texture, label, self.warnings)
+            uv = texture_transform(uv, baked_transform(mapped.textures, label, self.warnings))
             uv[:, 1] = 1.0 - uv[:, 1]  # glTF's v runs down the image; clfarm's (OBJ's) up
             shape["uvs"] = uv.tolist()
+            if "TANGENT" in layouts and _has_normal_map(mapped.material):
+                shape["tangents"] = self._tangents(layouts["TANGENT"], world, moving, flip)
         return shape
 
+    def _tangents(self, layout: Layout, world: np.ndarray, moving: bool, flip: bool) -> list:
+        """glTF's TANGENT for clfarm's ``tangents``, unchanged in object space.
+
+        glTF's xyz runs along +u and its bitangent w·(N × T) along the image's up (normalTexture's +Y),
+        which after the v flip is clfarm's +v: glTF's layout is clfarm's. Baked into world space, xyz
+        turns with the node's matrix, and w flips where the matrix mirrors (N × T turns the other way),
+        as clfarm does itself for a shape's transform."""
+        t = decode_accessor(layout, self.buffers)
+        xyz, w = t[:, :3], np.where(t[:, 3] < 0.0, -1.0, 1.0)
+        if not moving:
+            xyz = xyz @ world[:3, :3].T
+            if flip:
+                w = -w
+        length = np.linalg.norm(xyz, axis=1, keepdims=True)
+        xyz = np.where(length > 1e-20, xyz / np.maximum(length, 1e-30), [1.0, 0.0, 0.0])
+        return np.concatenate([xyz, w[:, None]], axis=1).tolist()
+
     # -- textures --------------------------------------------------------------------------
-    def _texture(self, info: dict, where: str) -> dict | None:
+    def _texture(self, info: dict, where: str, colour: bool) -> dict | None:
         tex_index = info.get("index")
         tex = element(self.doc, "textures", tex_index, f"{where}.index")
         if info.get("texCoord", 0) != 0:
@@ -389,7 +411,7 @@ class _GltfImport:
             self.warnings.append(f"textures[{tex_index}]: no source image (an extension's image format?); texture dropped")
             return None
         file = self._image(source, f"textures[{tex_index}].source")
-        out: dict = {"type": "image", "file": file, "colorspace": "srgb"}
+        out: dict = {"type": "image", "file": file, "colorspace": "srgb" if colour else "linear"}
         if tex.get("sampler") is not None:
             sampler = element(self.doc, "samplers", tex["sampler"], f"textures[{tex_index}].sampler")
             for axis in ("wrapS", "wrapT"):
@@ -591,19 +613,52 @@ def triangulate(idx: np.ndarray, mode: int) -> np.ndarray:
     return np.stack([np.full(len(i), idx[0]), idx[i + 1], idx[i + 2]], axis=1)
 
 
-def texture_transform(uv: np.ndarray, info: dict, label: str, warnings: list[str]) -> np.ndarray:
-    """KHR_texture_transform of a textureInfo, baked into the (glTF-convention) uvs: uv' = T · R · S · uv."""
+Transform = tuple[tuple[float, float], float, tuple[float, float]]
+IDENTITY: Transform = ((0.0, 0.0), 0.0, (1.0, 1.0))
+
+
+def uv_transform(info: dict, where: str) -> Transform:
+    """(offset, rotation, scale) of a textureInfo's KHR_texture_transform (the identity without one)."""
     t = (info.get("extensions") or {}).get("KHR_texture_transform")
     if not isinstance(t, dict):
+        return IDENTITY
+    offset, scale, rotation = t.get("offset", [0.0, 0.0]), t.get("scale", [1.0, 1.0]), t.get("rotation", 0.0)
+    numbers = [*offset, rotation, *scale] if isinstance(offset, list) and isinstance(scale, list) else []
+    if len(numbers) != 5 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in numbers):
+        raise ImportRefused(f"{where}.extensions.KHR_texture_transform: offset and scale must be two finite numbers each, rotation one")
+    return (float(offset[0]), float(offset[1])), float(rotation), (float(scale[0]), float(scale[1]))
+
+
+def baked_transform(textures: list[tuple[str, dict]], label: str, warnings: list[str]) -> Transform:
+    """The one uv transform a mesh's uvs can carry: the first texture's (the base colour's when it has
+    one); exact when every texture of the material has the same, else the others are warned."""
+    if not textures:
+        return IDENTITY
+    chosen = uv_transform(textures[0][1], textures[0][0])
+    for where, info in textures:
+        t = (info.get("extensions") or {}).get("KHR_texture_transform")
+        if isinstance(t, dict) and t.get("texCoord") not in (None, 0):
+            warnings.append(f"{where}: KHR_texture_transform.texCoord {t.get('texCoord')} ignored (TEXCOORD_0 is used)")
+        if uv_transform(info, where) != chosen:
+            warnings.append(
+                f"{where}: KHR_texture_transform {uv_transform(info, where)} differs from {textures[0][0]}'s {chosen}; "
+                f"{label}'s textures all use the latter (a mesh carries one set of uvs)"
+            )
+    return chosen
+
+
+def texture_transform(uv: np.ndarray, transform: Transform) -> np.ndarray:
+    """KHR_texture_transform baked into the (glTF-convention) uvs: uv' = T · R · S · uv."""
+    if transform == IDENTITY:
         return uv
-    offset = np.asarray(t.get("offset", [0.0, 0.0]), dtype=np.float64)
-    rotation = float(t.get("rotation", 0.0))
-    scale = np.asarray(t.get("scale", [1.0, 1.0]), dtype=np.float64)
-    if t.get("texCoord") not in (None, 0):
-        warnings.append(f"{label}: KHR_texture_transform.texCoord {t.get('texCoord')} ignored (TEXCOORD_0 is used)")
+    offset, rotation, scale = transform
     c, s = math.cos(rotation), math.sin(rotation)
     rot = np.array([[c, -s], [s, c]])  # the extension's GLSL mat3(cos, sin, 0, -sin, cos, 0, ...) is column-major
-    return (uv * scale) @ rot.T + offset
+    return (uv * np.asarray(scale)) @ rot.T + np.asarray(offset)
+
+
+def _has_normal_map(material: dict) -> bool:
+    return "normal_map" in material or "normal_map" in (material.get("bsdf") or {})
 
 
 def _material_name(mat: dict | None, index, taken: dict) -> str:
