@@ -429,3 +429,94 @@ def test_gltf_spot_cone_edges_and_refusals(tmp_path):
     spot["spot"] = {"outerConeAngle": 2.0}
     with pytest.raises(ImportRefused, match=r"lights\[0\].spot.outerConeAngle"):
         _gltf(d, tmp_path)
+
+
+def _render(scene: dict, folder) -> np.ndarray:
+    from worker.assets import AssetSource
+    from worker.render import render_frame
+
+    image, _ = render_frame(validate_scene(scene), AssetSource(folder))
+    return image.rgba
+
+
+def test_gltf_normal_map_tangents_render_as_clfarm_documents_them(tmp_path):
+    """glTF's TANGENT passed unchanged is clfarm's tangent frame: a normal map tilted toward the image's up
+    (glTF's +Y, clfarm's +v) renders bit for bit as the hand-written clfarm scene with the tangents
+    docs/surface-maps.md describes (xyz along +u, w·(N × T) along +v), as with the MikkTSpace
+    tangents clfarm derives from the mesh itself, and it turns the surface toward a light on that side.
+    The base colour texture's alpha cuts out the quad's left half (MASK), in both."""
+    from gltf_builder import png_bytes
+
+    tilt = math.radians(40.0)
+    green = round((math.sin(tilt) + 1.0) / 2.0 * 255.0)
+    blue = round((math.cos(tilt) + 1.0) / 2.0 * 255.0)
+    (tmp_path / "up.png").write_bytes(png_bytes(2, 2, (128, green, blue)))
+    (tmp_path / "down.png").write_bytes(png_bytes(2, 2, (128, 255 - green, blue)))
+    (tmp_path / "half.png").write_bytes(png_bytes(rgb=np.array([[[255, 255, 255, 0], [255, 255, 255, 255]]] * 2, dtype=np.uint8)))
+    material = {
+        "name": "bumpy",
+        "doubleSided": True,
+        "alphaMode": "MASK",
+        "pbrMetallicRoughness": {"metallicFactor": 0.0, "roughnessFactor": 0.6, "baseColorTexture": {"index": 1}},
+        "normalTexture": {"index": 0},
+    }
+    d = _textured_doc(tmp_path, material, 0, tangents=[[1, 0, 0, 1]] * 4)  # the quad: u along +x, the image's up along +y
+    d["images"] = [{"uri": "up.png"}, {"uri": "half.png"}]
+    d["samplers"] = [{"magFilter": 9728, "minFilter": 9728}]
+    d["textures"] = [{"source": 0}, {"source": 1, "sampler": 0}]
+    d["cameras"] = [{"type": "orthographic", "orthographic": {"xmag": 0.5, "ymag": 0.5, "znear": 0.01, "zfar": 10}}]
+    d["extensions"] = {"KHR_lights_punctual": {"lights": [{"type": "point", "intensity": 683.0}]}}
+    d["nodes"] += [{"camera": 0, "translation": [0.5, 0.5, 1]}, {"translation": [0.5, 3, 1], "extensions": {"KHR_lights_punctual": {"light": 0}}}]
+    d["scenes"][0]["nodes"] += [1, 2]
+    r = _gltf(d, tmp_path, spp=4, resolution=(16, 16))
+    assert not any(k in w for w in r.warnings for k in ("normalTexture", "alphaMode", "TANGENT")), r.warnings
+    half = {"type": "image", "file": "half.png", "filter": "nearest"}
+    quad = {
+        "type": "mesh",
+        "name": "nodes[0] meshes[0].primitives[0]",
+        "material": "bumpy",
+        "vertices": [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]],
+        "indices": [[0, 1, 2], [0, 2, 3]],
+        "normals": [[0, 0, 1]] * 4,
+        "uvs": [[0, 0], [1, 0], [1, 1], [0, 1]],
+        "tangents": [[1, 0, 0, 1]] * 4,  # ∂p/∂u, and w = +1: N × T = +y = ∂p/∂v
+    }
+    pbr = {
+        "type": "gltf_pbr",
+        "base_color": [1, 1, 1],
+        "metallic": 0,
+        "roughness": 0.6,
+        "base_color_texture": dict(half, colorspace="srgb"),
+        "normal_map": {"type": "image", "file": "up.png", "colorspace": "linear"},
+        "opacity": dict(half, colorspace="linear"),
+        "alpha_cutoff": 0.5,
+    }
+    by_hand = {
+        "name": "m.gltf",
+        "camera": {
+            "type": "orthographic",
+            "eye": [0.5, 0.5, 1],
+            "target": [0.5, 0.5, 0],
+            "up": [0, 1, 0],
+            "film_height": 1.0,
+            "near": 0.01,
+            "far": 10.0,
+        },
+        "film": {"width": 16, "height": 16},
+        "integrator": {"type": "path", "spp": 4, "max_depth": 8},
+        "materials": {"bumpy": {"type": "two_sided", "bsdf": pbr}},
+        "shapes": [quad],
+        "lights": [{"type": "point", "position": [0.5, 3, 1], "intensity": [1, 1, 1]}],
+    }
+    assert validate_scene(r.scene).canonical_json() == validate_scene(by_hand).canonical_json()
+    ours, theirs = _render(r.scene, tmp_path), _render(by_hand, tmp_path)
+    assert np.array_equal(ours, theirs)
+    del quad["tangents"]  # clfarm's own MikkTSpace-convention tangents of the mesh: the same frame
+    mikk = _render(by_hand, tmp_path)
+    assert np.array_equal(mikk, theirs)  # on a flat quad worker/tangents.py gives exactly ∂p/∂u, w = +1
+    pbr["normal_map"]["file"] = "down.png"  # tilted toward -v, away from the light
+    away = _render(by_hand, tmp_path)
+    # the mask: the left half (alpha 0) is cut out (columns clear of the film filter's reach across u = 0.5)
+    right, left = ours[:, 10:, :3], ours[:, :6]
+    assert np.all(left == 0.0) and np.all(right > 0.0)
+    assert right.mean() > 0.01 and right.mean() > 1.5 * away[:, 10:, :3].mean()
