@@ -90,14 +90,14 @@ def test_filters_and_crop(tmp_path):
 
 def test_approximations_warn_and_name_the_element(tmp_path):
     body = """<bsdf type="roughplastic" id="p"><rgb name="diffuse_reflectance" value="0.5"/><float name="alpha" value="0.3"/></bsdf>
-<bsdf type="normalmap" id="n"><bsdf type="diffuse"/></bsdf>
+<bsdf type="bumpmap" id="n"><bsdf type="diffuse"/></bsdf>
 <bsdf type="plastic" id="t"/>
 <shape type="cube"><ref id="p"/></shape>
 <emitter type="sunsky"><vector name="sun_direction" x="0" y="1" z="0"/></emitter>
 <integrator type="volpath"/>"""
     r = _xml(body, tmp_path)
     w = "\n".join(r.warnings)
-    for needle in ("roughplastic", "normalmap", "plastic", "sunsky", "volpath"):
+    for needle in ("roughplastic", "bumpmap dropped", "plastic", "sunsky", "volpath"):
         assert needle in w
     assert "s.xml line 2" in w  # the roughplastic's line (its beckmann distribution)
     assert r.scene["materials"]["p"]["type"] == "rough_plastic"
@@ -205,3 +205,84 @@ def test_focal_length_and_its_default(tmp_path):
     assert x_fov(r.scene["camera"]) == pytest.approx(80.7182, abs=1e-3)
     r = _xml(f'<sensor type="perspective">{film}</sensor><emitter type="constant"/>', tmp_path)
     assert x_fov(r.scene["camera"]) == pytest.approx(34.02206, abs=1e-3)
+
+
+def _grey_png(path, values) -> None:
+    from gltf_builder import png_bytes
+
+    v = np.asarray(values, dtype=np.uint8)
+    path.write_bytes(png_bytes(rgb=np.repeat(v[..., None], 3, axis=2)))
+
+
+def _srgb_decode(c):
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def _read_exr(data: bytes, tmp_path) -> np.ndarray:
+    import OpenImageIO as oiio
+
+    path = tmp_path / "read.exr"
+    path.write_bytes(data)
+    inp = oiio.ImageInput.open(str(path))
+    px = inp.read_image(0, 0, 0, inp.spec().nchannels, oiio.FLOAT)
+    inp.close()
+    return np.asarray(px)
+
+
+MAPS = """<bsdf type="roughconductor" id="rc"><string name="distribution" value="ggx"/><string name="material" value="Al"/>
+<texture name="alpha" type="bitmap"><string name="filename" value="rough.png"/><string name="filter_type" value="nearest"/></texture></bsdf>
+<bsdf type="roughplastic" id="rp"><string name="distribution" value="ggx"/>
+<texture name="alpha" type="checkerboard"><float name="color0" value="0.04"/><float name="color1" value="0.25"/></texture></bsdf>
+<bsdf type="normalmap" id="nm"><texture name="normalmap" type="bitmap"><string name="filename" value="normal.png"/>
+<boolean name="raw" value="true"/></texture>
+<bsdf type="twosided"><bsdf type="roughconductor"><string name="distribution" value="ggx"/><float name="alpha" value="0.2"/></bsdf></bsdf></bsdf>
+<bsdf type="mask" id="mk"><texture name="opacity" type="bitmap"><string name="filename" value="mask.png"/></texture>
+<bsdf type="diffuse"/></bsdf>
+<bsdf type="mask" id="clear"><float name="opacity" value="0.3"/><bsdf type="diffuse"/></bsdf>
+<emitter type="constant"/>"""
+
+
+def test_surface_maps_map_field_for_field(tmp_path):
+    from gltf_builder import png_bytes
+
+    from service.importers.mitsuba_maps import CUT_OUT
+
+    texels = [[0, 64], [128, 255]]
+    _grey_png(tmp_path / "rough.png", texels)
+    _grey_png(tmp_path / "mask.png", [[0, 255], [255, 0]])
+    (tmp_path / "normal.png").write_bytes(png_bytes(2, 2, (128, 160, 230)))
+    r = _xml(MAPS, tmp_path)
+    m = r.scene["materials"]
+    derived = "mitsuba-derived/rough-sqrt-alpha.exr"
+    assert m["rc"] == {
+        "type": "rough_conductor",
+        "roughness_texture": {"type": "image", "file": derived, "scale": [1.0, 1.0], "colorspace": "linear", "filter": "nearest"},
+        "material": "Al",
+        "specular_reflectance": [1.0, 1.0, 1.0],
+    }
+    # the derived image: r = sqrt(alpha), alpha the sRGB-decoded texel (Mitsuba's non-raw bitmap), clamped to [1e-4, 1]
+    expect = np.sqrt(np.clip(_srgb_decode(np.asarray(texels) / 255.0), 1e-4, 1.0)).astype(np.float32)
+    assert np.array_equal(_read_exr(r.files[derived].data, tmp_path)[..., 0], expect)
+    checks = m["rp"]["roughness_texture"]
+    assert checks["type"] == "checkerboard" and checks["checks"] == [2, 2]
+    assert checks["color0"] == pytest.approx([0.2] * 3) and checks["color1"] == pytest.approx([0.5] * 3)
+    assert m["nm"] == {
+        "type": "two_sided",
+        "bsdf": {
+            "type": "rough_conductor",
+            "alpha": 0.2,
+            "base_color": [1.0, 1.0, 1.0],
+            "specular_reflectance": [1.0, 1.0, 1.0],
+            "normal_map": {"type": "image", "file": "normal.png", "scale": [1.0, 1.0], "colorspace": "linear", "filter": "bilinear"},
+        },
+    }
+    mask = {"type": "image", "file": "mask.png", "scale": [1.0, 1.0], "colorspace": "linear", "filter": "bilinear"}
+    assert m["mk"] == {"type": "diffuse", "reflectance": [0.5] * 3, "two_sided": False, "opacity": mask, "alpha_cutoff": 0.5}
+    assert m["clear"] == {"type": "diffuse", "reflectance": [0.5] * 3, "two_sided": False, "opacity": CUT_OUT}
+    w = "\n".join(r.warnings)
+    assert "opacity cut out below 0.5" in w and "a constant opacity 0.3: rendered cut out" in w and "tangent frame" in w
+    assert "textured" not in w and "dropped" not in w
+    validate_scene(r.scene)
+    # a non-raw normal map is sRGB-decoded by Mitsuba: forced srgb here (clfarm's auto reads data linear)
+    r = _xml(MAPS.replace('<boolean name="raw" value="true"/>', ""), tmp_path)
+    assert r.scene["materials"]["nm"]["bsdf"]["normal_map"]["colorspace"] == "srgb"

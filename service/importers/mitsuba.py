@@ -60,13 +60,25 @@ class _MitsubaImport:
         self.files: dict[str, FileEntry] = {}
         self.bounds = Bounds()
         self.pending_meshes: list[tuple[str, str, np.ndarray]] = []
-        self.ctx = Context(self.warnings, self.add_file)
+        self.ctx = Context(self.warnings, self.add_file, self.derive_file)
 
     def add_file(self, uri: str, where: str) -> str:
         name = confine(uri, where)
         if not self.source.exists(uri, where):
             raise ImportRefused(f"{where}: '{uri}' does not exist beside the scene")
         self.files[name] = FileEntry(source_uri=uri)
+        return name
+
+    def derive_file(self, uri: str, where: str, suffix: str, make) -> str:
+        """A file made from a referenced one (a √α roughness image): stored beside the scene as bytes."""
+        source = confine(uri, where)
+        name = f"mitsuba-derived/{posixpath.splitext(source)[0]}-{suffix}"
+        if name not in self.files:
+            data = self.source.read(uri, where)
+            try:
+                self.files[name] = FileEntry(data=make(data))
+            except (ValueError, RuntimeError) as e:
+                raise ImportRefused(f"{where}: '{uri}' could not be read as an image ({e})") from None
         return name
 
     def run(self, root) -> ImportResult:
@@ -177,6 +189,10 @@ class _MitsubaImport:
                 # As a mesh with Mitsuba's uvs (v turned) the picture lands where Mitsuba puts it.
                 out.update(type="mesh", vertices=[[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], indices=[[0, 1, 2], [0, 2, 3]])
                 out.update(normals=[[0, 0, 1]] * 4, uvs=[[0, 1], [1, 1], [1, 0], [0, 0]])
+                if "normal_map" in _surface_of(out["material"], materials):
+                    # Mitsuba's normal map y runs along N × dp/du = +y; the turned v runs along −y, so
+                    # clfarm's derived bitangent would too: the tangents say Mitsuba's frame (w = +1)
+                    out["tangents"] = [[1, 0, 0, 1]] * 4
             elif t in ("cube", "sphere", "disk"):
                 self.ctx.warn(obj, f"textured: clfarm's {t} parameterises (u, v) differently from Mitsuba's; the texture lies differently")
         for tag in ("medium", "sensor"):
@@ -438,8 +454,16 @@ def vertical_fov(fov: float, axis: str, width: int, height: int, sensor: Obj) ->
 
 def _bitmap_textured(material, materials: dict) -> bool:
     """Whether the material has an image texture (a checkerboard reads Mitsuba's (u, v) as clfarm does)."""
+    m = _surface_of(material, materials)
+    return any(isinstance(m.get(k), dict) and m[k].get("type") == "image" for k in IMAGE_FIELDS)
+
+
+IMAGE_FIELDS = ("reflectance", "kd", "normal_map", "opacity", "roughness_texture")
+
+
+def _surface_of(material, materials: dict) -> dict:
     m = materials.get(material, {}) if isinstance(material, str) else material
-    return any(isinstance(m.get(k), dict) and m[k].get("type") == "image" for k in ("reflectance", "kd"))
+    return m.get("bsdf", m) if m.get("type") == "two_sided" else m
 
 
 def _has_normals(data: bytes, fmt: str) -> bool:

@@ -11,12 +11,16 @@ and ``checkerboard`` (Mitsuba's checkerboard is 2×2 checks of the unit square),
 the filters ``box``, ``tent``, ``gaussian`` (radius 4σ), ``mitchell``,
 ``catmullrom`` (Mitchell B=0, C=0.5).
 
+Maps (`mitsuba_maps`): a textured ``alpha`` → ``roughness_texture`` of √α,
+``normalmap`` → ``normal_map``, ``mask`` → ``opacity`` cut at 0.5.
+
 Approximated, with a warning naming the element: a rough plugin's Beckmann
 distribution (Mitsuba's default) as GGX of the same alpha; anisotropic alphas
 (clfarm's tangent follows the normal); ``plastic`` (a rough_plastic of alpha
-1e-4); a textured plastic (Blinn-Phong); ``normalmap`` / ``bumpmap`` / ``mask``
-(the nested BSDF; the map dropped); ``lanczos`` (Mitchell); sampled and
-blackbody spectra (converted once to RGB by `service.scene.spectra`).
+1e-4); a textured diffuse_reflectance of a plastic (Blinn-Phong: rough_plastic's
+base takes no texture); ``bumpmap`` (dropped); ``mask``'s partial opacities (cut
+at 0.5); ``lanczos`` (Mitchell); sampled and blackbody spectra (converted once
+to RGB by `service.scene.spectra`).
 Emitters, sensors and shapes: `service.importers.mitsuba`. Anything else is
 refused, naming the element and the plugin.
 """
@@ -29,6 +33,7 @@ from ..scene.conductor_presets import conductor_preset, names
 from ..scene.materials import ALPHA_MIN
 from ..scene.spectra import _tables as spectra_tables
 from ..scene.spectra import blackbody_rgb, emission_spectrum_rgb, planck, reflectance_spectrum_rgb
+from . import mitsuba_maps
 from .errors import ImportRefused
 from .mitsuba_objects import Obj, Spectrum
 
@@ -63,9 +68,10 @@ IOR = {
 class Context:
     """What a mapping needs from the importer: warnings, and turning a texture file into a scene file."""
 
-    def __init__(self, warnings: list[str], add_file):
+    def __init__(self, warnings: list[str], add_file, derive_file=None):
         self.warnings = warnings
         self.add_file = add_file  # (uri, where) -> the scene's file name
+        self.derive_file = derive_file  # (uri, where, suffix, make(bytes) -> bytes) -> the name of a file made from it
 
     def warn(self, obj: Obj, text: str) -> None:
         self.warnings.append(f"{obj.type} {obj.label()}: {text}")
@@ -210,8 +216,9 @@ def _roughness(obj: Obj, ctx: Context) -> dict | None:
         ctx.warn(obj, "anisotropic: alpha_u runs along clfarm's shading tangent (which follows the normal), not Mitsuba's dp/du")
         alphas = {"alpha_u": min(max(au, ALPHA_MIN), 1.0), "alpha_v": min(max(av, ALPHA_MIN), 1.0)}
         return alphas if max(au, av) >= ALPHA_MIN else None
-    if obj.child("texture", "alpha") is not None:
-        raise ImportRefused(f"{obj.child('texture', 'alpha').label()}: a textured alpha is not supported")  # type: ignore[union-attr]
+    tex = obj.child("texture", "alpha")
+    if tex is not None:
+        return {"roughness_texture": mitsuba_maps.roughness_texture(tex, ctx, texture)}
     alpha = obj.number("alpha", 0.1)
     if alpha > 1.0:
         ctx.warn(obj, f"alpha {alpha:g} clamped to 1 (clfarm's largest)")
@@ -298,6 +305,8 @@ def _plastic(obj: Obj, ctx: Context, smooth: bool) -> dict:
         else:
             rough = given
     if isinstance(kd, dict):
+        if "roughness_texture" in rough:
+            ctx.warn(obj, "a textured alpha beside a textured diffuse_reflectance: the blinn_phong stand-in takes alpha 0.1")
         return _textured_plastic(obj, kd, float(rough.get("alpha", rough.get("alpha_u", 0.1))), ctx)
     out = {"type": "rough_plastic", **rough, "diffuse_reflectance": kd, "specular_reflectance": _tint(obj, "specular_reflectance", ctx)}
     out.update(_iors(obj, "polypropylene", "air"))
@@ -351,8 +360,12 @@ def bsdf(obj: Obj, ctx: Context) -> dict:
         return _thin_dielectric(obj, ctx)
     if t in ("plastic", "roughplastic"):
         return _plastic(obj, ctx, smooth=t == "plastic")
-    if t in ("normalmap", "bumpmap", "mask"):
-        ctx.warn(obj, f"the {t} dropped; the nested BSDF rendered as is")
+    if t == "normalmap":
+        return mitsuba_maps.normal_map(obj, bsdf(_nested(obj), ctx), ctx, texture)
+    if t == "mask":
+        return mitsuba_maps.mask(obj, bsdf(_nested(obj), ctx), ctx, texture, lambda o, name, default: o.number(name, default))
+    if t == "bumpmap":
+        ctx.warn(obj, "the bumpmap dropped (clfarm has normal maps, no bump maps); the nested BSDF rendered as is")
         return bsdf(_nested(obj), ctx)
     raise ImportRefused(f"{obj.label()}: the BSDF plugin '{t}' is not supported")
 

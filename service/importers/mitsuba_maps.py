@@ -1,0 +1,167 @@
+"""Mitsuba's surface maps → clfarm's: textured roughness, ``normalmap``, ``mask``.
+
+* A textured ``alpha`` (roughconductor, roughdielectric, roughplastic) is Mitsuba's
+  GGX α per point; clfarm's ``roughness_texture`` holds the perceptual r with α = r².
+  A ``checkerboard`` becomes a checkerboard of √α (exact: both are unfiltered); a
+  ``bitmap`` is evaluated as Mitsuba does (8-bit and 16-bit images sRGB-decoded
+  unless ``raw``, an RGB image's luminance) and written as a one-channel float EXR
+  of √α beside the scene (`sqrt_alpha_exr`): exact at the texels, and with
+  ``filter_type nearest`` everywhere; a bilinear lookup interpolates √α where
+  Mitsuba interpolates α (warning). α is clamped to clfarm's [1e-4, 1].
+* ``normalmap``: its ``normalmap`` texture → the nested material's ``normal_map``
+  (2·texel − 1 in the frame (dp/du, N × dp/du, N) in both; see `normal_map`).
+* ``mask``: its ``opacity`` → ``opacity`` cut at 0.5 (Mitsuba blends stochastically:
+  exact where the opacity is 0 or 1; warning otherwise); a constant opacity
+  decides once (opaque, or cut out everywhere).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+
+import numpy as np
+
+from .errors import ImportRefused
+from .mitsuba_objects import Obj
+
+LUMINANCE = np.array([0.212671, 0.715160, 0.072169])  # Mitsuba's luminance() of linear sRGB
+ALPHA_RANGE = (1e-4, 1.0)
+CUT_OUT = {"type": "checkerboard", "color0": [0.0, 0.0, 0.0], "color1": [0.0, 0.0, 0.0], "checks": [1, 1]}
+HDR_EXTENSIONS = (".exr", ".hdr")
+
+
+def srgb_to_linear(c: np.ndarray) -> np.ndarray:
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def mitsuba_scalar_texels(data: bytes, ext: str, raw: bool) -> np.ndarray:
+    """(height, width) float64: what Mitsuba's bitmap ``eval_1`` returns at each texel of an image file's bytes."""
+    import OpenImageIO as oiio
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "texture" + ext)
+        with open(path, "wb") as f:
+            f.write(data)
+        inp = oiio.ImageInput.open(path)
+        if inp is None:
+            raise ValueError(oiio.geterror())
+        try:
+            spec = inp.spec()
+            top = {oiio.UINT8: 255.0, oiio.UINT16: 65535.0}.get(spec.format.basetype)
+            if top is not None:  # integer texels k/top, exactly (a float32 read would round them first)
+                px = np.asarray(inp.read_image(0, 0, 0, spec.nchannels, spec.format.basetype), dtype=np.float64) / top
+            else:
+                px = np.asarray(inp.read_image(0, 0, 0, spec.nchannels, oiio.FLOAT), dtype=np.float64)
+            integer = top is not None
+        finally:
+            inp.close()
+    px = px.reshape(spec.height, spec.width, spec.nchannels)
+    colour = px[..., :3] if spec.nchannels >= 3 else px[..., :1]  # Mitsuba drops alpha (RGBA → RGB, YA → Y)
+    if integer and not raw:
+        colour = srgb_to_linear(colour)
+    return colour @ LUMINANCE if colour.shape[2] == 3 else colour[..., 0]
+
+
+def sqrt_alpha_exr(data: bytes, ext: str, raw: bool) -> bytes:
+    """A one-channel float EXR of √α, α the Mitsuba alpha texture's value per texel (clamped to [1e-4, 1])."""
+    import OpenImageIO as oiio
+
+    r = np.sqrt(np.clip(mitsuba_scalar_texels(data, ext, raw), *ALPHA_RANGE)).astype(np.float32)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "roughness.exr")
+        out = oiio.ImageOutput.create(path)
+        out.open(path, oiio.ImageSpec(r.shape[1], r.shape[0], 1, oiio.FLOAT))
+        out.write_image(np.ascontiguousarray(r[..., None]))
+        out.close()
+        with open(path, "rb") as f:
+            return f.read()
+
+
+def roughness_texture(tex: Obj, ctx, texture) -> dict:
+    """clfarm's ``roughness_texture`` of a Mitsuba alpha texture (``texture(obj, ctx)`` maps the plain ones)."""
+    plain = texture(tex, ctx)
+    if tex.type == "checkerboard":
+        plain.update(
+            color0=[_sqrt_alpha(c) for c in _grey(plain["color0"])],
+            color1=[_sqrt_alpha(c) for c in _grey(plain["color1"])],
+        )
+        return plain
+    uri = tex.get("filename", None, ("string",))
+    ext = os.path.splitext(str(uri))[1].lower()
+    raw = bool(tex.get("raw", False, ("boolean",)))
+    name = ctx.derive_file(uri, tex.label(), "sqrt-alpha.exr", lambda data: sqrt_alpha_exr(data, ext, raw))
+    if plain["filter"] != "nearest":
+        ctx.warn(tex, "a bilinear alpha texture: clfarm interpolates √α between texels where Mitsuba interpolates α (equal at texels)")
+    return dict(plain, file=name, colorspace="linear")
+
+
+def _grey(rgb: list[float]) -> list[float]:
+    return [float(np.dot(LUMINANCE, rgb))] * 3  # eval_1 of a colour: its luminance
+
+
+def _sqrt_alpha(a: float) -> float:
+    return float(np.sqrt(min(max(a, ALPHA_RANGE[0]), ALPHA_RANGE[1])))
+
+
+def data_texture(tex: Obj, ctx, texture) -> dict:
+    """A texture read as numbers (a normal map): Mitsuba decodes an integer image's sRGB unless ``raw``."""
+    out = texture(tex, ctx)
+    if out["type"] == "image":
+        raw = bool(tex.get("raw", False, ("boolean",)))
+        hdr = os.path.splitext(out["file"])[1].lower() in HDR_EXTENSIONS
+        out["colorspace"] = "linear" if raw or hdr else "srgb"
+    return out
+
+
+def surface(m: dict) -> dict:
+    """The material that carries the maps: a two_sided wrapper's bsdf, else the material itself."""
+    return m["bsdf"] if m.get("type") == "two_sided" else m
+
+
+def normal_map(obj: Obj, m: dict, ctx, texture) -> dict:
+    """Mitsuba's ``normalmap`` around material m.
+
+    Mitsuba turns 2·texel − 1 into the frame (s, N × s, N), s = dp/du projected off the shading normal,
+    as clfarm does with its tangent T (dp/du's direction, MikkTSpace-accumulated per vertex) and
+    B = w (N × T): the same where the uv layout is not mirrored (w = +1); on a mirrored uv island clfarm's
+    B flips and Mitsuba's does not, and on a curved mesh clfarm's per-vertex tangents are smooth where
+    Mitsuba's dp/du is per triangle (warning)."""
+    tex = obj.child("texture", "normalmap")
+    if tex is None:
+        raise ImportRefused(f"{obj.label()}: a normalmap needs <texture name=\"normalmap\">")
+    target = surface(m)
+    if "normal_map" in target:
+        ctx.warn(obj, "a second normal map around the same BSDF: the inner one kept")
+        return m
+    target["normal_map"] = data_texture(tex, ctx, texture)
+    ctx.warn(
+        obj,
+        "the tangent frame: clfarm's per-vertex tangents (MikkTSpace convention, its bitangent flipped on mirrored uvs) "
+        "where Mitsuba uses each triangle's dp/du and N × dp/du; the same on flat faces with unmirrored uvs",
+    )
+    return m
+
+
+def mask(obj: Obj, m: dict, ctx, texture, number) -> dict:
+    """Mitsuba's ``mask`` around material m: its opacity as clfarm's cut-out at 0.5."""
+    target = surface(m)
+    tex = obj.child("texture", "opacity")
+    if tex is None:
+        opacity = number(obj, "opacity", 0.5)
+        ctx.warn(obj, f"a constant opacity {opacity:g}: rendered {'opaque' if opacity >= 0.5 else 'cut out'} (no partial transparency)")
+        if opacity < 0.5:
+            target["opacity"] = dict(CUT_OUT)
+        return m
+    out = texture(tex, ctx)
+    if out["type"] == "image":
+        out["colorspace"] = "linear"
+    else:
+        out.update(color0=_grey(out["color0"]), color1=_grey(out["color1"]))
+    target["opacity"], target["alpha_cutoff"] = out, 0.5
+    ctx.warn(
+        obj,
+        "opacity cut out below 0.5 (Mitsuba's mask blends stochastically: the same where the opacity is 0 or 1); "
+        "clfarm reads an image's alpha channel (else its first channel) where Mitsuba reads its RGB luminance",
+    )
+    return m
