@@ -520,3 +520,75 @@ def test_gltf_normal_map_tangents_render_as_clfarm_documents_them(tmp_path):
     right, left = ours[:, 10:, :3], ours[:, :6]
     assert np.all(left == 0.0) and np.all(right > 0.0)
     assert right.mean() > 0.01 and right.mean() > 1.5 * away[:, 10:, :3].mean()
+
+
+MAPPED_RECTANGLE = """<bsdf type="mask" id="nm"><texture name="opacity" type="bitmap"><string name="filename" value="half.png"/>
+<string name="filter_type" value="nearest"/></texture>
+<bsdf type="normalmap"><texture name="normalmap" type="bitmap"><string name="filename" value="up.png"/>
+<boolean name="raw" value="true"/><string name="filter_type" value="nearest"/></texture>
+<bsdf type="roughconductor"><string name="distribution" value="ggx"/><string name="material" value="Al"/>
+<texture name="alpha" type="bitmap"><string name="filename" value="rough.png"/><string name="filter_type" value="nearest"/></texture>
+</bsdf></bsdf></bsdf>
+<shape type="rectangle"><ref id="nm"/></shape>
+<emitter type="point"><point name="position" x="0" y="3" z="2"/><rgb name="intensity" value="10"/></emitter>
+<sensor type="orthographic"><transform name="to_world"><lookat origin="0,0,3" target="0,0,0" up="0,1,0"/></transform>
+<film type="hdrfilm"><integer name="width" value="16"/><integer name="height" value="16"/><rfilter type="box"/></film>
+<sampler type="independent"><integer name="sample_count" value="4"/></sampler></sensor>"""
+
+
+def test_mitsuba_maps_render_as_the_hand_written_clfarm_scene_bit_for_bit(tmp_path):
+    """normalmap + a bitmap alpha + mask on a rectangle: the import renders bit for bit as the clfarm scene
+    written by hand with normal_map, roughness_texture (√α, made here), opacity and the rectangle's mesh
+    with Mitsuba's frame as tangents."""
+    from gltf_builder import png_bytes
+
+    tilt = math.radians(30.0)
+    (tmp_path / "up.png").write_bytes(png_bytes(2, 2, (128, round((math.sin(tilt) + 1) * 127.5), round((math.cos(tilt) + 1) * 127.5))))
+    (tmp_path / "half.png").write_bytes(png_bytes(rgb=np.array([[[0] * 3, [255] * 3]] * 2, dtype=np.uint8)))
+    rough = np.array([[40, 90], [160, 220]], dtype=np.uint8)
+    (tmp_path / "rough.png").write_bytes(png_bytes(rgb=np.repeat(rough[..., None], 3, axis=2)))
+    r = _xml(MAPPED_RECTANGLE, tmp_path)
+    for name, entry in r.files.items():
+        if entry.data is not None:
+            (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+            (tmp_path / name).write_bytes(entry.data)
+    c = rough / 255.0
+    alpha = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)  # Mitsuba decodes a non-raw 8-bit bitmap
+    _write_exr(tmp_path / "hand.exr", np.sqrt(alpha).astype(np.float32))
+    nearest = {"type": "image", "filter": "nearest", "colorspace": "linear"}
+    by_hand = {
+        key: r.scene[key] for key in ("name", "camera", "film", "integrator", "lights")
+    }  # those mappings are checked above; the maps are the point here
+    by_hand["materials"] = {
+        "nm": {
+            "type": "rough_conductor",
+            "material": "Al",
+            "roughness_texture": dict(nearest, file="hand.exr"),
+            "normal_map": dict(nearest, file="up.png"),
+            "opacity": dict(nearest, file="half.png"),
+            "alpha_cutoff": 0.5,
+        }
+    }
+    by_hand["shapes"] = [
+        {
+            "type": "mesh",
+            "material": "nm",
+            "vertices": [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]],
+            "indices": [[0, 1, 2], [0, 2, 3]],
+            "normals": [[0, 0, 1]] * 4,
+            "uvs": [[0, 1], [1, 1], [1, 0], [0, 0]],  # Mitsuba's rectangle: row 0 of the image at y = -1
+            "tangents": [[1, 0, 0, 1]] * 4,  # Mitsuba's frame: x along dp/du, y along N × dp/du = +y
+        }
+    ]
+    ours, theirs = _render(r.scene, tmp_path), _render(by_hand, tmp_path)
+    assert np.array_equal(ours, theirs)
+    assert np.all(ours[:, :6] == 0.0) and ours[:, 10:, :3].mean() > 0.0  # the mask's black half is cut out
+
+
+def _write_exr(path, values: np.ndarray) -> None:
+    import OpenImageIO as oiio
+
+    out = oiio.ImageOutput.create(str(path))
+    out.open(str(path), oiio.ImageSpec(values.shape[1], values.shape[0], 1, oiio.FLOAT))
+    out.write_image(np.ascontiguousarray(values[..., None]))
+    out.close()
