@@ -466,7 +466,8 @@ def test_gltf_normal_map_tangents_render_as_clfarm_documents_them(tmp_path):
     d["textures"] = [{"source": 0}, {"source": 1, "sampler": 0}]
     d["cameras"] = [{"type": "orthographic", "orthographic": {"xmag": 0.5, "ymag": 0.5, "znear": 0.01, "zfar": 10}}]
     d["extensions"] = {"KHR_lights_punctual": {"lights": [{"type": "point", "intensity": 683.0}]}}
-    d["nodes"] += [{"camera": 0, "translation": [0.5, 0.5, 1]}, {"translation": [0.5, 3, 1], "extensions": {"KHR_lights_punctual": {"light": 0}}}]
+    light = {"translation": [0.5, 3, 1], "extensions": {"KHR_lights_punctual": {"light": 0}}}
+    d["nodes"] += [{"camera": 0, "translation": [0.5, 0.5, 1]}, light]
     d["scenes"][0]["nodes"] += [1, 2]
     r = _gltf(d, tmp_path, spp=4, resolution=(16, 16))
     assert not any(k in w for w in r.warnings for k in ("normalTexture", "alphaMode", "TANGENT")), r.warnings

@@ -235,7 +235,8 @@ MAPS = """<bsdf type="roughconductor" id="rc"><string name="distribution" value=
 <texture name="alpha" type="checkerboard"><float name="color0" value="0.04"/><float name="color1" value="0.25"/></texture></bsdf>
 <bsdf type="normalmap" id="nm"><texture name="normalmap" type="bitmap"><string name="filename" value="normal.png"/>
 <boolean name="raw" value="true"/></texture>
-<bsdf type="twosided"><bsdf type="roughconductor"><string name="distribution" value="ggx"/><float name="alpha" value="0.2"/></bsdf></bsdf></bsdf>
+<bsdf type="twosided"><bsdf type="roughconductor"><string name="distribution" value="ggx"/><float name="alpha" value="0.2"/></bsdf>
+</bsdf></bsdf>
 <bsdf type="mask" id="mk"><texture name="opacity" type="bitmap"><string name="filename" value="mask.png"/></texture>
 <bsdf type="diffuse"/></bsdf>
 <bsdf type="mask" id="clear"><float name="opacity" value="0.3"/><bsdf type="diffuse"/></bsdf>

@@ -292,7 +292,9 @@ class _GltfImport:
                         self.doc, attrs["TEXCOORD_0"], f"{where}.attributes.TEXCOORD_0", ("VEC2",), UNORM, nv_max
                     )
                 if "TANGENT" in attrs and "NORMAL" in attrs:  # glTF: tangents without normals are ignored
-                    layouts["TANGENT"] = accessor_layout(self.doc, attrs["TANGENT"], f"{where}.attributes.TANGENT", ("VEC4",), FLOAT, nv_max)
+                    layouts["TANGENT"] = accessor_layout(
+                        self.doc, attrs["TANGENT"], f"{where}.attributes.TANGENT", ("VEC4",), FLOAT, nv_max
+                    )
                 for name, lay in layouts.items():
                     if lay.count != nv:
                         raise ImportRefused(f"{where}.attributes.{name}: {lay.count} elements, but POSITION has {nv}")

@@ -71,6 +71,8 @@ def sqrt_alpha_exr(data: bytes, ext: str, raw: bool) -> bytes:
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "roughness.exr")
         out = oiio.ImageOutput.create(path)
+        if out is None:
+            raise RuntimeError(oiio.geterror())
         out.open(path, oiio.ImageSpec(r.shape[1], r.shape[0], 1, oiio.FLOAT))
         out.write_image(np.ascontiguousarray(r[..., None]))
         out.close()
@@ -129,7 +131,7 @@ def normal_map(obj: Obj, m: dict, ctx, texture) -> dict:
     Mitsuba's dp/du is per triangle (warning)."""
     tex = obj.child("texture", "normalmap")
     if tex is None:
-        raise ImportRefused(f"{obj.label()}: a normalmap needs <texture name=\"normalmap\">")
+        raise ImportRefused(f'{obj.label()}: a normalmap needs <texture name="normalmap">')
     target = surface(m)
     if "normal_map" in target:
         ctx.warn(obj, "a second normal map around the same BSDF: the inner one kept")
