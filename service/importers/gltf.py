@@ -367,8 +367,8 @@ class _GltfImport:
             self.warnings.extend(mapped.warnings)
             name = _material_name(gl_mat, mat_index, materials)
             materials[name] = mapped.material
-            cache[key] = (name, mapped)
-        name, mapped = cache[key]
+            cache[key] = (name, mapped, baked_transform(mapped.textures, label, self.warnings))  # warned once per material
+        name, mapped, transform = cache[key]
         shape["material"] = name
         if mapped.emission is not None:
             shape["emission"] = mapped.emission
@@ -378,7 +378,7 @@ class _GltfImport:
                 shape["emission_texture"] = mapped.emission_texture
         if "TEXCOORD_0" in layouts:
             uv = decode_accessor(layouts["TEXCOORD_0"], self.buffers)
-            uv = texture_transform(uv, baked_transform(mapped.textures, label, self.warnings))
+            uv = texture_transform(uv, transform)
             uv[:, 1] = 1.0 - uv[:, 1]  # glTF's v runs down the image; clfarm's (OBJ's) up
             shape["uvs"] = uv.tolist()
             if "TANGENT" in layouts and _has_normal_map(mapped.material):
