@@ -264,28 +264,150 @@ def test_gltf_materials_map_field_for_field(tmp_path):
     assert mat == {"type": "rough_dielectric", "roughness": 0.3, "ior": 1.45, "specular_transmittance": [0.9, 1.0, 0.8]}
 
 
-def test_gltf_kept_warnings_alpha_normal_metallic_roughness_textures_and_vertex_colours(tmp_path):
+def _textured_doc(tmp_path, material: dict, images: int, tangents=None) -> dict:
+    """`_material_doc` with images t0.png.. (texture i = image i) and, given, a TANGENT accessor."""
     from gltf_builder import png_bytes
 
-    (tmp_path / "t.png").write_bytes(png_bytes())
-    d = _material_doc(
-        {
-            "alphaMode": "MASK",
-            "alphaCutoff": 0.3,
-            "normalTexture": {"index": 0},
-            "pbrMetallicRoughness": {"metallicRoughnessTexture": {"index": 0}},
-        }
-    )
-    d["images"], d["textures"] = [{"uri": "t.png"}], [{"source": 0}]
+    d = _material_doc(material)
+    for i in range(images):
+        (tmp_path / f"t{i}.png").write_bytes(png_bytes(2, 2, (40 * i, 100, 200, 128)))
+    d["images"] = [{"uri": f"t{i}.png"} for i in range(images)]
+    d["textures"] = [{"source": i} for i in range(images)]
+    if tangents is not None:
+        d = _with_tangents(d, tangents)
+    return d
+
+
+def _with_tangents(d: dict, tangents) -> dict:
+    import base64
+
+    blob = bytearray(base64.b64decode(d["buffers"][0]["uri"].split(",", 1)[1]))
+    data = np.asarray(tangents, dtype="<f4").tobytes()
+    d["bufferViews"].append({"buffer": 0, "byteOffset": len(blob), "byteLength": len(data)})
+    blob += data
+    d["buffers"][0] = {"byteLength": len(blob), "uri": "data:application/octet-stream;base64," + base64.b64encode(bytes(blob)).decode()}
+    d["accessors"].append({"bufferView": len(d["bufferViews"]) - 1, "componentType": 5126, "count": len(tangents), "type": "VEC4"})
+    d["meshes"][0]["primitives"][0]["attributes"]["TANGENT"] = len(d["accessors"]) - 1
+    return d
+
+
+def _image(i: int, colour: bool) -> dict:
+    return {"type": "image", "file": f"t{i}.png", "colorspace": "srgb" if colour else "linear"}
+
+
+def test_gltf_surface_maps_map_field_for_field(tmp_path):
+    material = {
+        "doubleSided": True,
+        "alphaMode": "MASK",
+        "alphaCutoff": 0.3,
+        "pbrMetallicRoughness": {
+            "baseColorFactor": [0.5, 0.6, 0.7, 0.6],
+            "metallicFactor": 0.8,
+            "roughnessFactor": 0.4,
+            "baseColorTexture": {"index": 0},
+            "metallicRoughnessTexture": {"index": 1},
+        },
+        "normalTexture": {"index": 2, "scale": 0.5},
+        "emissiveTexture": {"index": 3},
+        "emissiveFactor": [1, 0.5, 0.25],
+        "occlusionTexture": {"index": 1},
+    }
+    tangents = [[0, 2, 0, 1], [0, 1, 0, -1], [0, 1, 0, 1], [0, 1, 0, 1]]
+    d = _textured_doc(tmp_path, material, 4, tangents)
+    r = _gltf(d, tmp_path)
+    (mat,) = r.scene["materials"].values()
+    assert mat == {
+        "type": "two_sided",
+        "bsdf": {
+            "type": "gltf_pbr",
+            "base_color": [0.5, 0.6, 0.7],
+            "metallic": 0.8,
+            "roughness": 0.4,
+            "base_color_texture": _image(0, True),
+            "metallic_roughness_texture": _image(1, False),
+            "normal_map": _image(2, False),
+            "normal_scale": 0.5,
+            "opacity": _image(0, False),  # the base colour texture's alpha, read linear
+            "alpha_cutoff": 0.3 / 0.6,  # alpha_tex × 0.6 >= 0.3  <=>  alpha_tex >= 0.5
+        },
+    }
+    (shape,) = r.scene["shapes"]
+    assert shape["emission"] == [1.0, 0.5, 0.25] and shape["emission_texture"] == _image(3, True)
+    assert shape["tangents"] == [[0.0, 1.0, 0.0, 1.0], [0.0, 1.0, 0.0, -1.0], [0.0, 1.0, 0.0, 1.0], [0.0, 1.0, 0.0, 1.0]]
+    w = "\n".join(r.warnings)
+    assert "occlusionTexture: dropped" in w
+    for exact in ("normalTexture", "metallicRoughnessTexture", "emissiveTexture", "alphaMode", "baseColorFactor", "doubleSided"):
+        assert exact not in w, w
+    validate_scene(r.scene)
+    # a mirroring node: tangents turn with the matrix and w flips (the bitangent w·(N × T) keeps its direction)
+    d["nodes"][0]["scale"] = [-1, 1, 1]
+    (shape,) = _gltf(d, tmp_path).scene["shapes"]
+    assert shape["tangents"][1] == [0.0, 1.0, 0.0, 1.0] and shape["tangents"][0] == [0.0, 1.0, 0.0, -1.0]
+    # without a normal map the tangents are not carried
+    del d["materials"][0]["normalTexture"]
+    assert "tangents" not in _gltf(d, tmp_path).scene["shapes"][0]
+
+
+@pytest.mark.parametrize(
+    ("mode", "cutoff", "alpha", "textured", "opacity", "scene_cutoff"),
+    [
+        ("MASK", 0.5, 0.4, False, "cut", None),  # the constant alpha 0.4 < 0.5: cut out everywhere
+        ("MASK", 0.5, 0.6, False, None, None),  # 0.6 >= 0.5: opaque
+        ("MASK", 0.5, 0.4, True, "cut", None),  # alpha_tex would have to exceed 1
+        ("MASK", 0.0, 1.0, True, None, None),  # alpha >= 0 always: opaque
+        ("MASK", 0.25, 1.0, True, "tex", 0.25),
+        ("BLEND", None, 0.8, True, "tex", 0.5 / 0.8),  # BLEND: a mask at glTF's default cutoff
+        ("OPAQUE", 0.7, 0.1, True, None, None),  # the cutoff is ignored unless MASK
+    ],
+)
+def test_gltf_alpha_modes(tmp_path, mode, cutoff, alpha, textured, opacity, scene_cutoff):
+    from service.importers.gltf_materials import CUT_OUT
+
+    pbr: dict = {"baseColorFactor": [1, 1, 1, alpha]}
+    if textured:
+        pbr["baseColorTexture"] = {"index": 0}
+    material = {"alphaMode": mode, "pbrMetallicRoughness": pbr, **({"alphaCutoff": cutoff} if cutoff is not None else {})}
+    r = _gltf(_textured_doc(tmp_path, material, 1), tmp_path)
+    (mat,) = r.scene["materials"].values()
+    expect = {"cut": CUT_OUT, "tex": _image(0, False), None: None}[opacity]
+    assert mat.get("opacity") == expect and mat.get("alpha_cutoff") == scene_cutoff
+    assert ("alphaMode BLEND: rendered as MASK with alphaCutoff 0.5" in "\n".join(r.warnings)) == (mode == "BLEND")
+    validate_scene(r.scene)
+
+
+def test_gltf_texture_transforms_and_kept_warnings(tmp_path):
+    shift = {"KHR_texture_transform": {"offset": [0.5, 0.0], "scale": [2.0, 2.0]}}
+    material = {
+        "normalTexture": {"index": 0, "scale": -1.0},
+        "pbrMetallicRoughness": {"baseColorTexture": {"index": 0, "extensions": shift}, "metallicRoughnessTexture": {"index": 1}},
+        "extensions": {"KHR_materials_transmission": {"transmissionFactor": 1, "transmissionTexture": {"index": 1}}},
+    }
+    d = _textured_doc(tmp_path, material, 2)
     colours = len(d["accessors"])
     d["accessors"].append(dict(d["accessors"][1]))  # the normals' VEC3 floats, read as colours
     d["meshes"][0]["primitives"][0]["attributes"]["COLOR_0"] = colours
     r = _gltf(d, tmp_path)
     w = "\n".join(r.warnings)
-    assert "alphaMode MASK (alphaCutoff 0.3): rendered opaque" in w
-    assert "normalTexture: dropped" in w and "metallicRoughnessTexture: dropped" in w
+    assert "normalTexture.scale: -1 outside clfarm's [0, 100]; the normal map is dropped" in w
+    assert "baseColorTexture: dropped on a transmissive material" in w and "metallicRoughnessTexture: dropped on a transmissive" in w
+    assert "transmissionTexture: dropped" in w
+    # the metallic-roughness texture has no transform, the base colour's is baked: a warning names the former
+    assert "metallicRoughnessTexture: KHR_texture_transform ((0.0, 0.0), 0.0, (1.0, 1.0)) differs" in w
+    assert r.scene["shapes"][0]["uvs"][0] == [0.5, -1.0]  # glTF (0, 1) -> (0.5, 2) -> v-up (0.5, -1)
     assert "COLOR_0: vertex colours dropped (clfarm's meshes carry no per-vertex colour" in w
+    (mat,) = r.scene["materials"].values()
+    assert mat["type"] == "rough_dielectric" and "normal_map" not in mat
     validate_scene(r.scene)
+    # the same transform on every texture: exact, no warning; a normal map on a dielectric is kept
+    material["pbrMetallicRoughness"]["metallicRoughnessTexture"]["extensions"] = shift
+    material["normalTexture"] = {"index": 0, "extensions": shift}
+    r = _gltf(_textured_doc(tmp_path, material, 2), tmp_path)
+    assert not any("differs" in x for x in r.warnings)
+    (mat,) = r.scene["materials"].values()
+    assert mat["normal_map"] == _image(0, False) and r.scene["shapes"][0]["uvs"][0] == [0.5, -1.0]
+    material["normalTexture"]["extensions"] = {"KHR_texture_transform": {"offset": "x"}}
+    with pytest.raises(ImportRefused, match=r"materials\[0\].normalTexture.extensions.KHR_texture_transform"):
+        _gltf(_textured_doc(tmp_path, material, 2), tmp_path)
 
 
 def test_gltf_spot_cone_edges_and_refusals(tmp_path):
@@ -307,3 +429,167 @@ def test_gltf_spot_cone_edges_and_refusals(tmp_path):
     spot["spot"] = {"outerConeAngle": 2.0}
     with pytest.raises(ImportRefused, match=r"lights\[0\].spot.outerConeAngle"):
         _gltf(d, tmp_path)
+
+
+def _render(scene: dict, folder) -> np.ndarray:
+    from worker.assets import AssetSource
+    from worker.render import render_frame
+
+    image, _ = render_frame(validate_scene(scene), AssetSource(folder))
+    return image.rgba
+
+
+def test_gltf_normal_map_tangents_render_as_clfarm_documents_them(tmp_path):
+    """glTF's TANGENT passed unchanged is clfarm's tangent frame: a normal map tilted toward the image's up
+    (glTF's +Y, clfarm's +v) renders bit for bit as the hand-written clfarm scene with the tangents
+    docs/surface-maps.md describes (xyz along +u, w·(N × T) along +v), as with the MikkTSpace
+    tangents clfarm derives from the mesh itself, and it turns the surface toward a light on that side.
+    The base colour texture's alpha cuts out the quad's left half (MASK), in both."""
+    from gltf_builder import png_bytes
+
+    tilt = math.radians(40.0)
+    green = round((math.sin(tilt) + 1.0) / 2.0 * 255.0)
+    blue = round((math.cos(tilt) + 1.0) / 2.0 * 255.0)
+    (tmp_path / "up.png").write_bytes(png_bytes(2, 2, (128, green, blue)))
+    (tmp_path / "down.png").write_bytes(png_bytes(2, 2, (128, 255 - green, blue)))
+    (tmp_path / "half.png").write_bytes(png_bytes(rgb=np.array([[[255, 255, 255, 0], [255, 255, 255, 255]]] * 2, dtype=np.uint8)))
+    material = {
+        "name": "bumpy",
+        "doubleSided": True,
+        "alphaMode": "MASK",
+        "pbrMetallicRoughness": {"metallicFactor": 0.0, "roughnessFactor": 0.6, "baseColorTexture": {"index": 1}},
+        "normalTexture": {"index": 0},
+    }
+    d = _textured_doc(tmp_path, material, 0, tangents=[[1, 0, 0, 1]] * 4)  # the quad: u along +x, the image's up along +y
+    d["images"] = [{"uri": "up.png"}, {"uri": "half.png"}]
+    d["samplers"] = [{"magFilter": 9728, "minFilter": 9728}]
+    d["textures"] = [{"source": 0}, {"source": 1, "sampler": 0}]
+    d["cameras"] = [{"type": "orthographic", "orthographic": {"xmag": 0.5, "ymag": 0.5, "znear": 0.01, "zfar": 10}}]
+    d["extensions"] = {"KHR_lights_punctual": {"lights": [{"type": "point", "intensity": 683.0}]}}
+    light = {"translation": [0.5, 3, 1], "extensions": {"KHR_lights_punctual": {"light": 0}}}
+    d["nodes"] += [{"camera": 0, "translation": [0.5, 0.5, 1]}, light]
+    d["scenes"][0]["nodes"] += [1, 2]
+    r = _gltf(d, tmp_path, spp=4, resolution=(16, 16))
+    assert not any(k in w for w in r.warnings for k in ("normalTexture", "alphaMode", "TANGENT")), r.warnings
+    half = {"type": "image", "file": "half.png", "filter": "nearest"}
+    quad = {
+        "type": "mesh",
+        "name": "nodes[0] meshes[0].primitives[0]",
+        "material": "bumpy",
+        "vertices": [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]],
+        "indices": [[0, 1, 2], [0, 2, 3]],
+        "normals": [[0, 0, 1]] * 4,
+        "uvs": [[0, 0], [1, 0], [1, 1], [0, 1]],
+        "tangents": [[1, 0, 0, 1]] * 4,  # ∂p/∂u, and w = +1: N × T = +y = ∂p/∂v
+    }
+    pbr = {
+        "type": "gltf_pbr",
+        "base_color": [1, 1, 1],
+        "metallic": 0,
+        "roughness": 0.6,
+        "base_color_texture": dict(half, colorspace="srgb"),
+        "normal_map": {"type": "image", "file": "up.png", "colorspace": "linear"},
+        "opacity": dict(half, colorspace="linear"),
+        "alpha_cutoff": 0.5,
+    }
+    by_hand = {
+        "name": "m.gltf",
+        "camera": {
+            "type": "orthographic",
+            "eye": [0.5, 0.5, 1],
+            "target": [0.5, 0.5, 0],
+            "up": [0, 1, 0],
+            "film_height": 1.0,
+            "near": 0.01,
+            "far": 10.0,
+        },
+        "film": {"width": 16, "height": 16},
+        "integrator": {"type": "path", "spp": 4, "max_depth": 8},
+        "materials": {"bumpy": {"type": "two_sided", "bsdf": pbr}},
+        "shapes": [quad],
+        "lights": [{"type": "point", "position": [0.5, 3, 1], "intensity": [1, 1, 1]}],
+    }
+    assert validate_scene(r.scene).canonical_json() == validate_scene(by_hand).canonical_json()
+    ours, theirs = _render(r.scene, tmp_path), _render(by_hand, tmp_path)
+    assert np.array_equal(ours, theirs)
+    del quad["tangents"]  # clfarm's own MikkTSpace-convention tangents of the mesh: the same frame
+    mikk = _render(by_hand, tmp_path)
+    assert np.array_equal(mikk, theirs)  # on a flat quad worker/tangents.py gives exactly ∂p/∂u, w = +1
+    pbr["normal_map"]["file"] = "down.png"  # tilted toward -v, away from the light
+    away = _render(by_hand, tmp_path)
+    # the mask: the left half (alpha 0) is cut out (columns clear of the film filter's reach across u = 0.5)
+    right, left = ours[:, 10:, :3], ours[:, :6]
+    assert np.all(left == 0.0) and np.all(right > 0.0)
+    assert right.mean() > 0.01 and right.mean() > 1.5 * away[:, 10:, :3].mean()
+
+
+MAPPED_RECTANGLE = """<bsdf type="mask" id="nm"><texture name="opacity" type="bitmap"><string name="filename" value="half.png"/>
+<string name="filter_type" value="nearest"/></texture>
+<bsdf type="normalmap"><texture name="normalmap" type="bitmap"><string name="filename" value="up.png"/>
+<boolean name="raw" value="true"/><string name="filter_type" value="nearest"/></texture>
+<bsdf type="roughconductor"><string name="distribution" value="ggx"/><string name="material" value="Al"/>
+<texture name="alpha" type="bitmap"><string name="filename" value="rough.png"/><string name="filter_type" value="nearest"/></texture>
+</bsdf></bsdf></bsdf>
+<shape type="rectangle"><ref id="nm"/></shape>
+<emitter type="point"><point name="position" x="0" y="3" z="2"/><rgb name="intensity" value="10"/></emitter>
+<sensor type="orthographic"><transform name="to_world"><lookat origin="0,0,3" target="0,0,0" up="0,1,0"/></transform>
+<film type="hdrfilm"><integer name="width" value="16"/><integer name="height" value="16"/><rfilter type="box"/></film>
+<sampler type="independent"><integer name="sample_count" value="4"/></sampler></sensor>"""
+
+
+def test_mitsuba_maps_render_as_the_hand_written_clfarm_scene_bit_for_bit(tmp_path):
+    """normalmap + a bitmap alpha + mask on a rectangle: the import renders bit for bit as the clfarm scene
+    written by hand with normal_map, roughness_texture (√α, made here), opacity and the rectangle's mesh
+    with Mitsuba's frame as tangents."""
+    from gltf_builder import png_bytes
+
+    tilt = math.radians(30.0)
+    (tmp_path / "up.png").write_bytes(png_bytes(2, 2, (128, round((math.sin(tilt) + 1) * 127.5), round((math.cos(tilt) + 1) * 127.5))))
+    (tmp_path / "half.png").write_bytes(png_bytes(rgb=np.array([[[0] * 3, [255] * 3]] * 2, dtype=np.uint8)))
+    rough = np.array([[40, 90], [160, 220]], dtype=np.uint8)
+    (tmp_path / "rough.png").write_bytes(png_bytes(rgb=np.repeat(rough[..., None], 3, axis=2)))
+    r = _xml(MAPPED_RECTANGLE, tmp_path)
+    for name, entry in r.files.items():
+        if entry.data is not None:
+            (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+            (tmp_path / name).write_bytes(entry.data)
+    c = rough / 255.0
+    alpha = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)  # Mitsuba decodes a non-raw 8-bit bitmap
+    _write_exr(tmp_path / "hand.exr", np.sqrt(alpha).astype(np.float32))
+    nearest = {"type": "image", "filter": "nearest", "colorspace": "linear"}
+    by_hand = {
+        key: r.scene[key] for key in ("name", "camera", "film", "integrator", "lights")
+    }  # those mappings are checked above; the maps are the point here
+    by_hand["materials"] = {
+        "nm": {
+            "type": "rough_conductor",
+            "material": "Al",
+            "roughness_texture": dict(nearest, file="hand.exr"),
+            "normal_map": dict(nearest, file="up.png"),
+            "opacity": dict(nearest, file="half.png"),
+            "alpha_cutoff": 0.5,
+        }
+    }
+    by_hand["shapes"] = [
+        {
+            "type": "mesh",
+            "material": "nm",
+            "vertices": [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]],
+            "indices": [[0, 1, 2], [0, 2, 3]],
+            "normals": [[0, 0, 1]] * 4,
+            "uvs": [[0, 1], [1, 1], [1, 0], [0, 0]],  # Mitsuba's rectangle: row 0 of the image at y = -1
+            "tangents": [[1, 0, 0, 1]] * 4,  # Mitsuba's frame: x along dp/du, y along N × dp/du = +y
+        }
+    ]
+    ours, theirs = _render(r.scene, tmp_path), _render(by_hand, tmp_path)
+    assert np.array_equal(ours, theirs)
+    assert np.all(ours[:, :6] == 0.0) and ours[:, 10:, :3].mean() > 0.0  # the mask's black half is cut out
+
+
+def _write_exr(path, values: np.ndarray) -> None:
+    import OpenImageIO as oiio
+
+    out = oiio.ImageOutput.create(str(path))
+    out.open(str(path), oiio.ImageSpec(values.shape[1], values.shape[0], 1, oiio.FLOAT))
+    out.write_image(np.ascontiguousarray(values[..., None]))
+    out.close()
