@@ -215,8 +215,7 @@ def test_frame_range_limits_shutter_and_frames_outside_the_range():
     assert scene_at(scene, np.int64(2)) == scene_at(scene, 2)
     shutter = animated()
     shutter["camera"]["shutter"] = {"open": -0.25, "close": 0.25}
-    with pytest.raises(SceneError, match="camera.shutter: at frame 1 the camera moves while the shutter is open"):
-        validate_scene(shutter)
+    validate_scene(shutter)  # a camera that moves while the shutter is open is blurred (tests/test_motion_blur.py)
     shutter["camera"]["shutter"] = {"open": 0.0, "close": 0.0}
     validate_scene(shutter)
     # A scene without an animation block is the same at every frame.

@@ -5,6 +5,8 @@
   average falls as the samples grow.
 * A static scene renders the same bits with the shutter open as closed; a blurred
   frame is the same tiled and untiled (each sample's time is its own).
+* A camera panning and dollying with the shutter open (kernels/camera/camera_motion.cl)
+  converges to the average of stills the same way, tiled == untiled.
 * What cannot move yet while the shutter is open is refused, naming the field.
 """
 
@@ -49,8 +51,19 @@ def render(d: dict) -> np.ndarray:
     return image.rgba.astype(np.float64)
 
 
-def stills_average(n: int = 16, spp: int = 64) -> np.ndarray:
-    scene = validate_scene(moving(spp, shutter=(0.0, 0.0)))
+def panning(spp: int, tile: int = 32, shutter=(OPEN, CLOSE), seed: int = 5, camera: dict | None = None) -> dict:
+    """The sphere holds still; the camera's eye and target slide sideways (a pan with a dolly) over frames 1-3."""
+    d = moving(spp, tile, shutter, seed)
+    d["camera"].update(camera or {})
+    d["animation"]["tracks"] = [
+        {"target": "camera.eye", "keys": [{"frame": 1, "value": [-1.2, 0, 5]}, {"frame": 3, "value": [1.2, 0.4, 4.6]}]},
+        {"target": "camera.target", "keys": [{"frame": 1, "value": [-2.0, 0, 0]}, {"frame": 3, "value": [2.0, 0, 0]}]},
+    ]
+    return d
+
+
+def stills_average(n: int = 16, spp: int = 64, scene_of=moving) -> np.ndarray:
+    scene = validate_scene(scene_of(spp, shutter=(0.0, 0.0)))
     out = []
     for j in range(n):
         t = FRAME + OPEN + (j + 0.5) * (CLOSE - OPEN) / n
@@ -74,6 +87,23 @@ def test_converges_to_the_average_of_stills():
     assert np.abs(blur[..., 3] - ref[..., 3]).max() < 0.2
 
 
+@pytest.mark.parametrize("camera", [{}, {"type": "thin_lens", "aperture_radius": 0.05, "focus_distance": 5.0}])
+def test_a_moving_camera_converges_to_the_average_of_stills(camera):
+    def scene_of(spp, **kw):
+        return panning(spp, camera=camera, **kw)
+
+    ref = stills_average(n=16, spp=32, scene_of=scene_of)
+    errors = [np.abs(blocks(render(scene_of(spp))[..., :3], 8) - blocks(ref[..., :3], 8)).mean() for spp in (16, 256)]
+    sharp = render(scene_of(256, shutter=(0.0, 0.0)))
+    sharp_error = np.abs(blocks(sharp[..., :3], 8) - blocks(ref[..., :3], 8)).mean()
+    assert errors[1] < 0.6 * errors[0], errors
+    assert errors[1] < 0.25 * sharp_error, (errors, sharp_error)
+
+
+def test_a_moving_camera_is_the_same_tiled_and_untiled():
+    assert np.array_equal(render(panning(8, tile=32)), render(panning(8, tile=8)))
+
+
 def test_a_static_scene_is_bit_identical_with_the_shutter_open():
     d = moving(16)
     del d["animation"]
@@ -89,12 +119,6 @@ def test_tiled_equals_untiled():
     "change,needle",
     [
         (lambda d: d["animation"]["tracks"][0].update(target="shapes[1].transform"), "shapes[1].transform: at frame 1 the rectangle moves"),
-        (
-            lambda d: d["animation"]["tracks"].append(
-                {"target": "camera.eye", "keys": [{"frame": 1, "value": [0, 0, 5]}, {"frame": 3, "value": [1, 0, 5]}]}
-            ),
-            "camera.shutter: at frame 1 the camera moves",
-        ),
         (lambda d: d["shapes"][0].update(emission=[1, 1, 1]), "shapes[0].transform: at frame 1 an emitting sphere moves"),
         (lambda d: d.update(integrator={"type": "photon"}), "camera.shutter: motion blur is rendered by the path integrator only"),
     ],

@@ -9,8 +9,10 @@ and the BVH bounds it by the union of its boxes at both ends (exact for linear m
 bounds over the motion, as Embree's motion-blur BVHs). A sample's time comes from its
 own sampler key (kernels/integrators/path.cl: PATH_TIME_DIM), so tiled == untiled
 holds; everything that does not move is untouched, so a static scene renders the
-same bits with the shutter open or closed. What else might move over the shutter (the
-camera, meshes, ellipsoids, emitters) the contract refuses (`timeline.shutter_problems`).
+same bits with the shutter open or closed. A camera that moves over the shutter gives its
+look-at inputs at both ends (`camera_motion`); each sample rebuilds its frame at its own time
+(kernels/camera/camera_motion.cl). What else might move over the shutter (meshes,
+ellipsoids, emitters) the contract refuses (`timeline.shutter_problems`).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from service.scene import Scene
+from service.scene.camera import Camera
 from service.scene.shapes import Sphere
 from service.scene.timeline import scene_at_time, shutter_open
 
@@ -48,3 +51,35 @@ def moving_spheres(scene: Scene) -> MovingSpheres:
     if not index:
         return MovingSpheres.none()
     return MovingSpheres(np.asarray(index, np.int64), np.asarray(c0), np.asarray(r0), np.asarray(c1), np.asarray(r1))
+
+
+def _camera_end(cam: Camera, aspect: float) -> dict[str, np.ndarray]:
+    """One end's look-at inputs (kernels/camera/camera_motion.cl): eye (w: the vertical half-angle, or an
+    orthographic film's half height), target (w: aperture radius), up hint (w: focus distance)."""
+    view = 0.5 * cam.film_size(aspect)[1] if cam.type == "orthographic" else float(np.arctan(cam.tan_half_fov(aspect)))
+    thin = cam.type == "thin_lens"
+    aperture, focus = (float(cam.aperture_radius or 0.0), cam.focus_depth()) if thin else (0.0, 0.0)
+    return {
+        "eye": np.array([*cam.eye, view], np.float32),
+        "target": np.array([*cam.target, aperture], np.float32),
+        "uphint": np.array([*cam.up, focus], np.float32),
+    }
+
+
+def camera_motion(scene: Scene) -> dict:
+    """The camera's motion over the open shutter (CAMERA_PARAMS' cam_moving and its ends, by name without the
+    ``cam_`` prefix): moving 0 and zero vectors when the shutter is closed or the camera holds still, so a
+    still camera runs the kernels' static camera path."""
+    zero = np.zeros(4, np.float32)
+    still = {"moving": np.int32(0), **{f"{v}{end}": zero for end in "01" for v in ("eye", "target", "uphint")}}
+    if not shutter_open(scene) or scene.animation is None or not scene.animation.tracks:
+        return still
+    shutter = scene.camera.shutter
+    assert shutter is not None
+    k = scene.animation.start
+    c0, c1 = scene_at_time(scene, k + shutter.open).camera, scene_at_time(scene, k + shutter.close).camera
+    if c0.model_dump(exclude={"shutter"}) == c1.model_dump(exclude={"shutter"}):
+        return still
+    aspect = scene.film.width / scene.film.height
+    ends = {f"{v}{end}": x for end, cam in (("0", c0), ("1", c1)) for v, x in _camera_end(cam, aspect).items()}
+    return {"moving": np.int32(1), **ends}

@@ -47,7 +47,7 @@ from .assets import AssetSource
 from .bvh.ellipsoids import Ellipsoids, MovingSpheres
 from .fresnel_diffuse import diffuse_fresnel_reflectance
 from .geometry import find_parallelograms
-from .motion_blur import moving_spheres
+from .motion_blur import camera_motion, moving_spheres
 from .surface_maps import link_maps, maps_record, needs_tangents
 from .tangents import transform_tangents, vertex_tangents
 from .tessellation import needs_tessellation, tessellate_shape
@@ -738,4 +738,5 @@ def camera_vectors(scene: Scene) -> dict:
         "forward": f4(-back),
         "type": CAMERA_CODES[f"CAMERA_{cam.type.upper()}"],
         "lens": np.array(lens, np.float32),
+        "motion": camera_motion(scene),
     }

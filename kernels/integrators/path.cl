@@ -24,6 +24,7 @@
 #include "scene/scene_data.cl"
 #include "lights/light.cl"
 #include "camera/camera.cl"
+#include "camera/camera_motion.cl"
 #include "sampling/sobol_owen.cl"
 #include "integrators/packet_trace.cl"
 
@@ -142,7 +143,8 @@ __kernel void path_trace(
     const int end = min(n_items, base + LANES * rounds);
     const SceneGeometry geo = scene_geometry(GEOMETRY_PARAMS_ARGS);
     SceneData sd = scene_data(SCENE_DATA_PARAMS_ARGS);
-    const Camera cam = camera_of(CAMERA_PARAMS_ARGS);
+    const Camera cam = CAMERA_OF_PARAMS();
+    const CameraMotion cam_motion = CAMERA_MOTION_OF_PARAMS();
     const float depth_scale = 1.0f / __builtin_sqrtf(dot(cam.forward, cam.forward));
     const float3 env_Le = environment_radiance(&sd);
     const float env_pdf = environment_pdf(&sd);
@@ -200,6 +202,11 @@ __kernel void path_trace(
                 // motion blur: the time comes from the sample's own counter (an independent number of its
                 // key, dimension PATH_TIME_DIM), so sample i of a pixel has it whatever the tile or pass
                 time = start ? uint_to_unit_float(sampler_hash(&s2, LU(PATH_TIME_DIM), 13u)) : time;
+                if (cam_moving) {  // the camera at the sample's time (a uniform branch: a still camera keeps its rays)
+                    dir = camera_primary_at(&cam, &cam_motion, film, time, &s2, &org);
+                    o = v3_sel(start, org, o);
+                    d = v3_sel(start, dir, d);
+                }
                 prev_p = v3_sel(start, org, prev_p);
                 L = v3_sel(start, v3_splat(LF(0.0f)), L);
                 beta = v3_sel(start, v3_splat(LF(1.0f)), beta);

@@ -92,7 +92,7 @@ __kernel void photon_gather(
     if (gid >= tile_w * tile_h * n_samples) return;
     const SceneGeometry geo = scene_geometry(GEOMETRY_PARAMS_ARGS);
     SceneData sd = scene_data(SCENE_DATA_PARAMS_ARGS);
-    Camera cam = camera_of(CAMERA_PARAMS_ARGS);
+    Camera cam = CAMERA_OF_PARAMS();
     Sampler smp;
     float2 film;
     Ray ray = camera_path_ray(&cam, gid, tile_x0, tile_y0, tile_w, tile_h, sample0, film_w, seed, 0u, 1, &smp, &film);

@@ -221,7 +221,7 @@ __kernel void volume_render(
     SceneData sd = scene_data(SCENE_DATA_PARAMS_ARGS);
 
     // Dimensions: 0-1 film position, 2 first-step offset, 3-5 the surface's light sample.
-    Camera cam = camera_of(CAMERA_PARAMS_ARGS);
+    Camera cam = CAMERA_OF_PARAMS();
     Sampler smp;
     float2 film;
     Ray ray = camera_path_ray(&cam, gid, tile_x0, tile_y0, tile_w, tile_h, sample0, film_w, seed, 0u, jitter, &smp, &film);

@@ -438,7 +438,7 @@ def scene_at_time(scene: Scene, t: float, limits: Limits = DEFAULT_LIMITS) -> Sc
 
 def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]:
     """What motion blur cannot render yet: only the path integrator draws it, and of what moves while the
-    shutter is open, only spheres (not ellipsoids, not emitters): a moving camera, mesh or other shape is
+    shutter is open, only the camera and spheres (not ellipsoids, not emitters): a moving mesh or other shape is
     refused by its field, at the first frame where it moves."""
     if not shutter_open(scene):
         return []
@@ -451,8 +451,6 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     assert shutter is not None
     for frame in animation.frames():
         a, b = scene_at_time(scene, frame + shutter.open, limits), scene_at_time(scene, frame + shutter.close, limits)
-        if a.camera.model_dump(exclude={"shutter"}) != b.camera.model_dump(exclude={"shutter"}):
-            return [f"camera.shutter: at frame {frame} the camera moves while the shutter is open; motion blur moves spheres only (yet)"]
         for i, (s0, s1) in enumerate(zip(a.shapes, b.shapes, strict=True)):
             if np.array_equal(s0.matrix(), s1.matrix()):
                 continue
@@ -465,7 +463,7 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
 def motion_problem(s0, s1) -> str | None:
     """Why the shape cannot move from s0 (the shutter's open) to s1 (its close), or None."""
     if s0.type != "sphere":
-        return f"the {s0.type} moves while the shutter is open; motion blur moves spheres only (yet)"
+        return f"the {s0.type} moves while the shutter is open; motion blur moves the camera and spheres only (yet)"
     if s0.is_ellipsoid() or s1.is_ellipsoid():
         return "an ellipsoid moves while the shutter is open; motion blur moves round spheres only (yet)"
     if s0.is_emitter():

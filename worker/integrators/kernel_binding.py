@@ -14,6 +14,7 @@ def camera_args(camera: dict, film) -> list:
     """CAMERA_PARAMS of worker.scene_compile.camera_vectors' ``camera`` and the film."""
     values = {f"cam_{k}": camera[k] for k in ("origin", "right", "up", "forward", "lens")}
     values["cam_type"] = np.int32(camera["type"])
+    values.update({f"cam_{k}": v for k, v in camera["motion"].items()})  # worker.motion_blur.camera_motion
     return CAMERA_PARAMS.bind({**values, "film_w": np.int32(film.width), "film_h": np.int32(film.height)})
 
 
