@@ -10,10 +10,14 @@ the path integrator in process (worker.render.render_frame), interleaved rounds:
 * ``still``: the shutter closed (open == close): every sphere sharp at frame 2;
 * ``blur``: the shutter open over [-0.5, 0.5]: the spheres are moving-sphere
   lanes of the BVH's sphere tree, bounded by the union of their boxes at the
-  shutter's ends, intersected at each sample's time; the static mesh is untouched.
+  shutter's ends, intersected at each sample's time; the static mesh is untouched;
+* ``pan``: the shutter open, the spheres held still, the camera panning and
+  dollying (eye and target tracks): each sample's primary ray comes from the
+  camera rebuilt at its time (kernels/camera/camera_motion.cl); the BVH is the
+  still's.
 
 Printed per round: seconds of the render (after the scene is prepared, the BVH built),
-Msamples/s, CPU seconds of this process, and the blur/still ratio. Meshes do not
+Msamples/s, CPU seconds of this process, and the blur/still and pan/still ratios. Meshes do not
 move under motion blur yet (the contract refuses them): the ≥100k triangles here are
 static, and what moves is spheres.
 """
@@ -41,7 +45,8 @@ def sheet(n_triangles: int) -> dict:
     return {"type": "mesh", "vertices": v.tolist(), "indices": tris.tolist()}
 
 
-def scene(n_triangles: int, n_spheres: int, spp: int, size: int, shutter: tuple[float, float]) -> dict:
+def scene(n_triangles: int, n_spheres: int, spp: int, size: int, shutter: tuple[float, float], pan: bool = False) -> dict:
+    """The benchmark's scene: the spheres move (pan False), or they hold still and the camera pans (pan True)."""
     rng = np.random.default_rng(3)
     shapes = [sheet(n_triangles)]
     tracks = []
@@ -55,6 +60,11 @@ def scene(n_triangles: int, n_spheres: int, spp: int, size: int, shutter: tuple[
                 "keys": [{"frame": 1, "value": {"translate": (-v).tolist()}}, {"frame": 3, "value": {"translate": v.tolist()}}],
             }
         )
+    if pan:
+        tracks = [
+            {"target": "camera.eye", "keys": [{"frame": 1, "value": [-0.6, 0, 8]}, {"frame": 3, "value": [0.6, 0.3, 7.6]}]},
+            {"target": "camera.target", "keys": [{"frame": 1, "value": [-0.8, 0, 0]}, {"frame": 3, "value": [0.8, 0, 0]}]},
+        ]
     return {
         "camera": {"eye": [0, 0, 8], "target": [0, 0, 0], "fov": 50, "shutter": {"open": shutter[0], "close": shutter[1]}},
         "film": {"width": size, "height": size, "tile_size": 32},
@@ -79,11 +89,11 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=2)
     a = ap.parse_args()
     stills = {
-        name: scene_at(validate_scene(scene(a.triangles, a.spheres, a.spp, a.size, sh)), 2)
-        for name, sh in (("still", (0.0, 0.0)), ("blur", (-0.5, 0.5)))
+        name: scene_at(validate_scene(scene(a.triangles, a.spheres, a.spp, a.size, sh, pan)), 2)
+        for name, sh, pan in (("still", (0.0, 0.0), False), ("blur", (-0.5, 0.5), False), ("pan", (-0.5, 0.5), True))
     }
     samples = a.size * a.size * a.spp
-    print(f"{a.triangles} static triangles (about), {a.spheres} moving spheres, {a.size}x{a.size} at {a.spp} spp")
+    print(f"{a.triangles} static triangles (about), {a.spheres} spheres, {a.size}x{a.size} at {a.spp} spp")
     print(f"{'round':>5} {'render':>6} {'render s':>8} {'Msamples/s':>11} {'CPU s':>7}  (render s: after the BVH and uploads)")
     for r in range(a.rounds):
         seconds = {}
@@ -94,7 +104,7 @@ def main() -> None:
             render_s = total - timings["prepare_seconds"]
             seconds[name] = render_s
             print(f"{r + 1:>5} {name:>6} {render_s:8.2f} {samples / render_s / 1e6:11.3f} {cpu() - c0:7.2f}")
-        print(f"{r + 1:>5} blur/still: {seconds['blur'] / seconds['still']:.3f}")
+        print(f"{r + 1:>5} blur/still: {seconds['blur'] / seconds['still']:.3f}  pan/still: {seconds['pan'] / seconds['still']:.3f}")
 
 
 if __name__ == "__main__":
