@@ -117,13 +117,19 @@ def test_a_static_mesh_scene_is_bit_identical_with_the_shutter_open():
     d = moving(16)
     del d["animation"]
     d["shapes"] += [
-        {"type": "mesh", "vertices": [[-1, -1, 0], [1, -1, 0], [0, 1, 0.5]], "indices": [[0, 1, 2]], "transform": [{"translate": [0.6, 0.2, 0.5]}]},
+        {
+            "type": "mesh",
+            "vertices": [[-1, -1, 0], [1, -1, 0], [0, 1, 0.5]],
+            "indices": [[0, 1, 2]],
+            "transform": [{"translate": [0.6, 0.2, 0.5]}],
+        },
         {"type": "box", "transform": [{"scale": 0.3}, {"rotate_y": 30}, {"translate": [-0.8, -0.5, 0.6]}]},
     ]
     open_, closed = render(d), render({**d, "camera": {**d["camera"], "shutter": {"open": 0.0, "close": 0.0}}})
     assert np.array_equal(open_, closed)
     # an animation whose tracks leave everything still over this frame's shutter (a key held on both sides)
-    d["animation"] = {"start": 1, "end": 3, "tracks": [{"target": "camera.fov", "keys": [{"frame": 1, "value": 40}, {"frame": 3, "value": 40}]}]}
+    held = {"target": "camera.fov", "keys": [{"frame": 1, "value": 40}, {"frame": 3, "value": 40}]}
+    d["animation"] = {"start": 1, "end": 3, "tracks": [held]}
     closed_anim = {**d, "camera": {**d["camera"], "shutter": {"open": 0.0, "close": 0.0}}}
     assert np.array_equal(render(d), render(closed_anim))
 

@@ -114,7 +114,7 @@ class Camera(ContractModel):
     shutter: Shutter | None = Field(
         default=None,
         description="motion blur's shutter interval, in frames relative to each frame (docs/animation.md); "
-        "refused until motion blur is implemented, unless it opens and closes at once",
+        "while it is open the camera and moving spheres blur (path integrator); moving meshes and other shapes are refused",
     )
 
     @model_validator(mode="after")
