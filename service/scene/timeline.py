@@ -451,6 +451,9 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     assert shutter is not None
     for frame in animation.frames():
         a, b = scene_at_time(scene, frame + shutter.open, limits), scene_at_time(scene, frame + shutter.close, limits)
+        sweep = camera_sweep_problem(a.camera, b.camera)
+        if sweep:
+            return [f"camera.shutter: at frame {frame} {sweep}"]
         for i, (s0, s1) in enumerate(zip(a.shapes, b.shapes, strict=True)):
             if np.array_equal(s0.matrix(), s1.matrix()):
                 continue
@@ -458,6 +461,39 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
             if what:
                 return [f"shapes[{i}].transform: at frame {frame} {what}"]
     return []
+
+
+def camera_sweep_problem(c0, c1) -> str | None:
+    """Why the camera cannot sweep from c0 (the shutter's open) to c1 (its close), or None: each sample takes
+    eye, target and up linearly (kernels/camera/camera_motion.cl), so in between the eye may pass through the
+    target, or the gaze through the up direction, although both ends are valid cameras. The gaze g(u) and the
+    up hint h(u) are linear in u: |g|² and |h|² are quadratics, |g × h|² a quartic, each checked at its
+    minima over [0, 1] (the real roots of its derivative, and the ends)."""
+    e0, t0, h0 = (np.asarray(v, np.float64) for v in (c0.eye, c0.target, c0.up))
+    e1, t1, h1 = (np.asarray(v, np.float64) for v in (c1.eye, c1.target, c1.up))
+    ga, gb, ha, hb = t0 - e0, (t1 - e1) - (t0 - e0), h0, h1 - h0
+
+    def at(u: float) -> tuple[np.ndarray, np.ndarray]:
+        return ga + u * gb, ha + u * hb
+
+    # the cross product's components are quadratics c0 + c1 u + c2 u^2; |g x h|^2's derivative is a cubic
+    c0, c1, c2 = np.cross(ga, ha), np.cross(ga, hb) + np.cross(gb, ha), np.cross(gb, hb)
+    quartic = sum(np.convolve([c2[k], c1[k], c0[k]], [c2[k], c1[k], c0[k]]) for k in range(3))
+    candidates = [0.0, 1.0]
+    for a, b in ((ga, gb), (ha, hb)):
+        if b @ b > 0:
+            candidates.append(float(np.clip(-(a @ b) / (b @ b), 0.0, 1.0)))
+    for r in np.roots(np.polyder(quartic)) if np.any(quartic[:-1]) else []:
+        if abs(r.imag) < 1e-12 and 0.0 <= r.real <= 1.0:
+            candidates.append(float(r.real))
+    scale = max(1.0, float(np.abs(np.concatenate([ga, ga + gb])).max()))
+    for u in candidates:
+        g, h = at(u)
+        if np.linalg.norm(g) < 1e-9 * scale or np.linalg.norm(h) < 1e-9:
+            return "the camera's eye passes through its target (or its up vector through zero) while the shutter is open"
+        if np.linalg.norm(np.cross(g, h)) < 1e-6 * np.linalg.norm(g) * np.linalg.norm(h):
+            return "the camera's viewing direction passes through its up vector while the shutter is open"
+    return None
 
 
 def motion_problem(s0, s1) -> str | None:
