@@ -478,7 +478,7 @@ def camera_sweep_problem(c0, c1) -> str | None:
 
     # the cross product's components are quadratics c0 + c1 u + c2 u^2; |g x h|^2's derivative is a cubic
     c0, c1, c2 = np.cross(ga, ha), np.cross(ga, hb) + np.cross(gb, ha), np.cross(gb, hb)
-    quartic = sum(np.convolve([c2[k], c1[k], c0[k]], [c2[k], c1[k], c0[k]]) for k in range(3))
+    quartic = np.sum([np.convolve([c2[k], c1[k], c0[k]], [c2[k], c1[k], c0[k]]) for k in range(3)], axis=0)
     candidates = [0.0, 1.0]
     for a, b in ((ga, gb), (ha, hb)):
         if b @ b > 0:
