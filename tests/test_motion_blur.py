@@ -5,6 +5,8 @@
   average falls as the samples grow.
 * A static scene renders the same bits with the shutter open as closed; a blurred
   frame is the same tiled and untiled (each sample's time is its own).
+* A camera panning and dollying with the shutter open (kernels/camera/camera_motion.cl)
+  converges to the average of stills the same way, tiled == untiled.
 * What cannot move yet while the shutter is open is refused, naming the field.
 """
 
@@ -49,8 +51,19 @@ def render(d: dict) -> np.ndarray:
     return image.rgba.astype(np.float64)
 
 
-def stills_average(n: int = 16, spp: int = 64) -> np.ndarray:
-    scene = validate_scene(moving(spp, shutter=(0.0, 0.0)))
+def panning(spp: int, tile: int = 32, shutter=(OPEN, CLOSE), seed: int = 5, camera: dict | None = None) -> dict:
+    """The sphere holds still; the camera's eye and target slide sideways (a pan with a dolly) over frames 1-3."""
+    d = moving(spp, tile, shutter, seed)
+    d["camera"].update(camera or {})
+    d["animation"]["tracks"] = [
+        {"target": "camera.eye", "keys": [{"frame": 1, "value": [-1.2, 0, 5]}, {"frame": 3, "value": [1.2, 0.4, 4.6]}]},
+        {"target": "camera.target", "keys": [{"frame": 1, "value": [-2.0, 0, 0]}, {"frame": 3, "value": [2.0, 0, 0]}]},
+    ]
+    return d
+
+
+def stills_average(n: int = 16, spp: int = 64, scene_of=moving) -> np.ndarray:
+    scene = validate_scene(scene_of(spp, shutter=(0.0, 0.0)))
     out = []
     for j in range(n):
         t = FRAME + OPEN + (j + 0.5) * (CLOSE - OPEN) / n
@@ -74,11 +87,51 @@ def test_converges_to_the_average_of_stills():
     assert np.abs(blur[..., 3] - ref[..., 3]).max() < 0.2
 
 
+@pytest.mark.parametrize("camera", [{}, {"type": "thin_lens", "aperture_radius": 0.05, "focus_distance": 5.0}])
+def test_a_moving_camera_converges_to_the_average_of_stills(camera):
+    def scene_of(spp, **kw):
+        return panning(spp, camera=camera, **kw)
+
+    ref = stills_average(n=16, spp=32, scene_of=scene_of)
+    errors = [np.abs(blocks(render(scene_of(spp))[..., :3], 8) - blocks(ref[..., :3], 8)).mean() for spp in (16, 256)]
+    sharp = render(scene_of(256, shutter=(0.0, 0.0)))
+    sharp_error = np.abs(blocks(sharp[..., :3], 8) - blocks(ref[..., :3], 8)).mean()
+    assert errors[1] < 0.6 * errors[0], errors
+    assert errors[1] < 0.25 * sharp_error, (errors, sharp_error)
+
+
+def test_a_moving_camera_is_the_same_tiled_and_untiled():
+    assert np.array_equal(render(panning(8, tile=32)), render(panning(8, tile=8)))
+
+
 def test_a_static_scene_is_bit_identical_with_the_shutter_open():
     d = moving(16)
     del d["animation"]
     open_, closed = render(d), render({**d, "camera": {**d["camera"], "shutter": {"open": 0.0, "close": 0.0}}})
     assert np.array_equal(open_, closed)
+
+
+def test_a_static_mesh_scene_is_bit_identical_with_the_shutter_open():
+    """Triangles (an inline mesh and a box) beside a moving sphere and a panning camera's still frame: what holds
+    still over the shutter keeps its bits."""
+    d = moving(16)
+    del d["animation"]
+    d["shapes"] += [
+        {
+            "type": "mesh",
+            "vertices": [[-1, -1, 0], [1, -1, 0], [0, 1, 0.5]],
+            "indices": [[0, 1, 2]],
+            "transform": [{"translate": [0.6, 0.2, 0.5]}],
+        },
+        {"type": "box", "transform": [{"scale": 0.3}, {"rotate_y": 30}, {"translate": [-0.8, -0.5, 0.6]}]},
+    ]
+    open_, closed = render(d), render({**d, "camera": {**d["camera"], "shutter": {"open": 0.0, "close": 0.0}}})
+    assert np.array_equal(open_, closed)
+    # an animation whose tracks leave everything still over this frame's shutter (a key held on both sides)
+    held = {"target": "camera.fov", "keys": [{"frame": 1, "value": 40}, {"frame": 3, "value": 40}]}
+    d["animation"] = {"start": 1, "end": 3, "tracks": [held]}
+    closed_anim = {**d, "camera": {**d["camera"], "shutter": {"open": 0.0, "close": 0.0}}}
+    assert np.array_equal(render(d), render(closed_anim))
 
 
 def test_tiled_equals_untiled():
@@ -90,10 +143,16 @@ def test_tiled_equals_untiled():
     [
         (lambda d: d["animation"]["tracks"][0].update(target="shapes[1].transform"), "shapes[1].transform: at frame 1 the rectangle moves"),
         (
-            lambda d: d["animation"]["tracks"].append(
-                {"target": "camera.eye", "keys": [{"frame": 1, "value": [0, 0, 5]}, {"frame": 3, "value": [1, 0, 5]}]}
+            lambda d: d["animation"]["tracks"].append(  # the eye sweeps through the target mid-shutter
+                {"target": "camera.eye", "keys": [{"frame": 1, "value": [-1.4, 0, 0]}, {"frame": 3, "value": [0.6, 0, 0]}]}
             ),
-            "camera.shutter: at frame 1 the camera moves",
+            "camera.shutter: at frame 2 the camera's eye passes through its target",
+        ),
+        (
+            lambda d: d["animation"]["tracks"].append(  # the gaze turns through the up vector at frame 2.3
+                {"target": "camera.target", "keys": [{"frame": 1, "value": [0, 2, 0]}, {"frame": 3, "value": [0, 2, 10 / 1.3]}]}
+            ),
+            "camera.shutter: at frame 2 the camera's viewing direction passes through its up vector",
         ),
         (lambda d: d["shapes"][0].update(emission=[1, 1, 1]), "shapes[0].transform: at frame 1 an emitting sphere moves"),
         (lambda d: d.update(integrator={"type": "photon"}), "camera.shutter: motion blur is rendered by the path integrator only"),
