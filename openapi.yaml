@@ -4187,8 +4187,8 @@ components:
           - $ref: '#/components/schemas/Shutter'
           - type: 'null'
           default: null
-          description: motion blur's shutter interval, in frames relative to each frame (docs/animation.md); refused until
-            motion blur is implemented, unless it opens and closes at once
+          description: motion blur's shutter interval, in frames relative to each frame (docs/animation.md); while it is open
+            the camera and moving spheres blur (path integrator); moving meshes and other shapes are refused
       required:
       - eye
       - target
