@@ -3027,9 +3027,11 @@ components:
         job:
           type: string
           title: Job
+          description: the job's id
         tile:
           type: integer
           title: Tile
+          description: the tile's index (row-major over the film window)
         attempts:
           items:
             $ref: '#/components/schemas/FailedAttempt'

@@ -28,8 +28,8 @@ class FailedAttempt(BaseModel):
 
 
 class TileLog(BaseModel):
-    job: str
-    tile: int
+    job: str = Field(description="the job's id")
+    tile: int = Field(description="the tile's index (row-major over the film window)")
     attempts: list[FailedAttempt] = Field(description="the failed attempts, first first; empty if the tile never failed")
 
 
