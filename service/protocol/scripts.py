@@ -2,7 +2,7 @@
 
 Every change to the queue's state is one of these scripts, so that it is atomic
 and reports itself (an event on the job's stream) in the same step. Every script
-gets the key prefix as ``ARGV[1]``; the prelude (then ``lua/frame_helpers.lua``, a sequence's frames) binds it (``P``), reads the Redis
+gets the key prefix as ``ARGV[1]``; the prelude (then ``lua/job_gates.lua`` and ``lua/frame_helpers.lua``) binds it (``P``), reads the Redis
 clock once (``NOW``, ms) and defines the helpers the scripts share (key names,
 state changes, enqueueing, the queue's heartbeat ``touch``).
 
@@ -23,8 +23,8 @@ from importlib import resources
 
 from redis.commands.core import Script
 
-PRELUDES = ("prelude", "frame_helpers")
-"""The files every script starts with, in order (the shared helpers; a sequence's frames)."""
+PRELUDES = ("prelude", "job_gates", "frame_helpers")
+"""The files every script starts with, in order (shared helpers; what gates a claim; a sequence's frames; no script of their own)."""
 
 SCRIPT_NAMES = (
     "submit",
@@ -53,10 +53,6 @@ SCRIPT_NAMES = (
 )
 
 
-PRELUDES = ("prelude", "job_gates")
-"""The files every script starts with, in order (shared helpers; no script of their own)."""
-
-
 @cache
 def lua_file(name: str) -> str:
     """The text of ``lua/<name>.lua``."""
@@ -64,7 +60,7 @@ def lua_file(name: str) -> str:
 
 
 def source(name: str) -> str:
-    """The full source of script ``name``: the prelude and the job gates, then its own file."""
+    """The full source of script ``name``: the `PRELUDES`, then its own file."""
     if name not in SCRIPT_NAMES:
         raise ValueError(f"unknown script {name!r}")
     return "\n".join([*(lua_file(p) for p in PRELUDES), lua_file(name)])
