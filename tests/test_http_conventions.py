@@ -117,7 +117,9 @@ _LIVE = {"/metrics", "/v1/workers", "/readyz"}
 @pytest.mark.parametrize("template", get_routes())
 def test_head_answers_every_get_route_with_its_headers_and_no_body(http, done_job, template):
     sha = http.post("/v1/assets", content=ASSET).json()["sha256"]
-    values = {"job_id": done_job, "tile": "0", "pass_index": "0", "sha256": sha}
+    # A single-frame job's frame is its scene's frame 1; no BVH is stored under key 0...0 (a 404, or the
+    # client token's 401: HEAD must answer it the same way).
+    values = {"job_id": done_job, "tile": "0", "pass_index": "0", "sha256": sha, "frame": "1", "key": "0" * 64}
     path = template.format(**{k: v for k, v in values.items() if "{" + k + "}" in template})
     with http.stream("GET", path) as got:  # an event stream: its headers, then hang up
         get_status, get_headers = got.status_code, dict(got.headers)
