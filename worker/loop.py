@@ -533,6 +533,10 @@ class Worker:
         outcome: dict = {}
 
         def body() -> None:
+            with self.task_log.task(_log_key(task)):  # this thread's records are the task's too (its tile log)
+                body_logged()
+
+        def body_logged() -> None:
             try:
                 renderer, grid = cache.get(task.job, lambda: self._build(task.job, keep_trying, cur))
                 if isinstance(renderer, FrameRenderers):
@@ -543,7 +547,7 @@ class Worker:
                     outcome["value"] = self._trace_photons(renderer, task, should_stop)
                 else:
                     outcome["value"] = self._render_tile(renderer, grid, task, should_stop, on_pass)
-                    tile = grid[task.tile]
+                    tile = grid[task.tile % len(grid)]  # a sequence's task n is tile n % len(grid) of its frame
                     cur.samples = tile.width * tile.height * renderer.scene.integrator.spp
             except BaseException as e:  # handed to the main thread as it was raised
                 outcome["error"] = e
