@@ -27,11 +27,8 @@ def test_events_preview_and_one_scene_build_per_job_per_worker(shared_farm):
     scene = tiny_scene(width=64, height=32, spp=slow_spp(0.3), seed=2)
     jid = shared_farm.client.submit(scene)["id"]
     kinds, progress, preview_seen = [], [], False
-    preparing: dict[str, list] = {}  # worker -> the preparation steps it reported, in order
     for kind, data in shared_farm.client.events(jid):
         kinds.append(kind)
-        if kind == "preparing":
-            preparing.setdefault(data["worker"], []).append((data["step"], data["steps"], data["phase"]))
         if kind == "progress":
             progress.append(data["done"])
             if 1 <= data["done"] < 8 and not preview_seen:
@@ -46,7 +43,14 @@ def test_events_preview_and_one_scene_build_per_job_per_worker(shared_farm):
     assert job["state"] == "done" and job["stage"] == "tiles"
     used = {t["worker"] for t in job["tiles"]}
     assert len(used) == 2, "two idle workers share one frame"
-    # Each worker announced its scene preparation, step by step, before its first tile was done.
+    # Each worker announced its scene preparation, step by step, before its first tile was done. From the
+    # job's whole history: a live stream opened after a worker's first steps has them in its snapshot.
+    history = list(shared_farm.client.events(jid, after="0-0"))
+    kinds = [kind for kind, _ in history]
+    preparing: dict[str, list] = {}  # worker -> the preparation steps it reported, in order
+    for kind, data in history:
+        if kind == "preparing":
+            preparing.setdefault(data["worker"], []).append((data["step"], data["steps"], data["phase"]))
     assert set(preparing) == used
     for steps in preparing.values():
         assert steps == [(0, 3, "scene"), (1, 3, "bvh"), (2, 3, "programs")]
