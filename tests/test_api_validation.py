@@ -65,7 +65,7 @@ def test_unknown_asset_is_422_and_a_mesh_file_path_is_refused(http):
     assert r.status_code == 422
     errors = r.json()["errors"]
     assert any(e.startswith("shapes[3].asset: unknown asset " + "ab" * 32) for e in errors)
-    assert any(e.startswith("shapes[4].file: a farm scene names meshes by asset sha256") for e in errors)
+    assert any(e.startswith("shapes[4].file: a farm scene names meshes and terrain points by asset sha256") for e in errors)
 
 
 def test_asset_that_does_not_parse_is_422(http):
