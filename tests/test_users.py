@@ -145,6 +145,15 @@ MATRIX: dict[tuple[str, str], tuple] = {
     ("PUT", "/v1/jobs/{job_id}/photons/{pass_index}/{chunk}.npy"): WORKER_ONLY,
     ("GET", "/v1/jobs/{job_id}/photons/{pass_index}.npy"): READER_ON_OBJECT,
     ("GET", "/v1/jobs/{job_id}/events"): CLIENT_ON_JOB,
+    ("GET", "/v1/jobs/{job_id}/frames"): CLIENT_ON_JOB,
+    ("GET", "/v1/jobs/{job_id}/frames/{frame}"): CLIENT_ON_JOB,
+    ("GET", "/v1/jobs/{job_id}/frames/{frame}/image.exr"): CLIENT_ON_JOB,
+    ("GET", "/v1/jobs/{job_id}/frames/{frame}/preview.png"): CLIENT_ON_JOB,
+    ("POST", "/v1/jobs/{job_id}/frames/{frame}/retry"): CLIENT_ON_JOB,
+    ("POST", "/v1/jobs/{job_id}/refine"): CLIENT_ON_JOB,
+    # Prepared BVHs are shared between workers only (a client never sees geometry it did not upload).
+    ("GET", "/v1/prepared/{key}"): (403, 403, 403, "any", 401),  # no BVH is stored under the key: a worker hears 404
+    ("PUT", "/v1/prepared/{key}"): WORKER_ONLY,
     ("GET", "/v1/workers"): CLIENTS,
     ("POST", "/v1/workers/{worker_id}/drain"): ADMIN_ONLY,
     ("POST", "/v1/workers/{worker_id}/disable"): ADMIN_ONLY,
@@ -168,6 +177,8 @@ MUTATING = {
     ("POST", "/v1/jobs/{job_id}/retry"),
     ("DELETE", "/v1/jobs/{job_id}"),
     ("PATCH", "/v1/jobs/{job_id}"),
+    ("POST", "/v1/jobs/{job_id}/frames/{frame}/retry"),
+    ("POST", "/v1/jobs/{job_id}/refine"),
 }
 
 
@@ -201,6 +212,7 @@ def test_every_route_of_the_app_is_in_the_matrix():
 
 def concrete(path: str, job: str, sha: str) -> str:
     values = {"job_id": job, "sha256": sha, "tile": "0", "pass_index": "0", "chunk": "0", "worker_id": "no-such-worker"}
+    values |= {"frame": "1", "key": "0" * 64}  # a single-frame job's frame; a key no BVH is stored under
     for name, value in values.items():
         path = path.replace("{" + name + "}", value)
     return "/static/app.js" if path == "/static" else path
@@ -209,6 +221,8 @@ def concrete(path: str, job: str, sha: str) -> str:
 def call(farm, method: str, path: str, token: str | None) -> httpx.Response:
     params = {"fence": 1, "worker": "w"} if method == "PUT" else None
     body = b"x" if method in ("POST", "PUT", "PATCH") else None
+    if path.endswith("/refine"):  # a valid body: its validation comes before the job's owner is known
+        body = b'{"add_spp": 1}'
     with http(farm, token) as c:
         if path.endswith("/events"):
             with c.stream(method, path) as r:  # the status (and a refusal's body), not the stream
@@ -216,7 +230,8 @@ def call(farm, method: str, path: str, token: str | None) -> httpx.Response:
                     return httpx.Response(200, content=b"")
                 r.read()
                 return r
-        return c.request(method, path, content=body, params=params)
+        headers = {"content-type": "application/json"} if path.endswith("/refine") else None
+        return c.request(method, path, content=body, params=params, headers=headers)
 
 
 @pytest.mark.parametrize("role", ROLES)
