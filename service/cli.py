@@ -146,9 +146,23 @@ def _fail_on_errors(fn):
 _RESOLUTION = typer.Option(None, "--resolution", help="importing: the film's WxH (e.g. 640x480)")
 _CAMERA = typer.Option(None, "--camera", help="importing: the camera (glTF) or sensor id (Mitsuba) to render")
 _INTEGRATOR = typer.Option(None, "--integrator", help="importing: path or photon instead of the file's integrator")
-_DEFINES = typer.Option(None, "-D", help="importing Mitsuba XML: a parameter name=value (repeatable)")
+_DEFINES = typer.Option(None, "-D", metavar="NAME=VALUE", help="importing Mitsuba XML: a parameter name=value (repeatable)")
+
+
+def _fps_in_range(value: float) -> float:
+    # checked here, not by typer's min/max: the range would widen --help's option table past 80 columns
+    if not 0.001 <= value <= 1000.0:
+        raise typer.BadParameter("must be from 0.001 to 1000 (frames per second)", param_hint="--fps")
+    return value
+
+
 _FPS = typer.Option(
-    24.0, "--fps", min=0.001, max=1000.0, help="importing a glTF animation: frames per second (second t is frame 1 + t·fps)"
+    24.0,
+    "--fps",
+    metavar="FPS",
+    callback=lambda v: _fps_in_range(v),
+    show_default=True,
+    help="importing a glTF animation: frames per second, 0.001 to 1000 (second t is frame 1 + t·fps)",
 )
 
 
@@ -158,7 +172,7 @@ def import_file(
     ctx: typer.Context,
     file: Path = typer.Argument(..., help="a .gltf, .glb or Mitsuba 3 .xml scene"),
     output: Path = typer.Option(..., "-o", "--output", help="the clfarm scene JSON to write (its files go beside it)"),
-    spp: int | None = typer.Option(None, "--spp", min=1, help="override the samples per pixel"),
+    spp: int | None = typer.Option(None, "--spp", min=1, metavar="N", help="override the samples per pixel (>= 1)"),
     resolution: str | None = _RESOLUTION,
     camera: str | None = _CAMERA,
     integrator: str | None = _INTEGRATOR,
@@ -282,7 +296,7 @@ def submit(
     ctx: typer.Context,
     scene: Path = typer.Argument(..., help="scene JSON; meshes named by path are uploaded"),
     priority: int = typer.Option(50, "--priority", "-p", min=0, max=100, help="0-100, higher first"),
-    spp: int | None = typer.Option(None, "--spp", min=1, help="override the samples per pixel"),
+    spp: int | None = typer.Option(None, "--spp", min=1, metavar="N", help="override the samples per pixel (>= 1)"),
     client_token: str | None = typer.Option(None, "--client-token", help="idempotency key: resubmitting returns the same job"),
     wait: bool = typer.Option(False, "--wait", help="watch until the job ends"),
     allow_outside: bool = typer.Option(False, "--allow-outside-files", help=_ALLOW_OUTSIDE_HELP),
@@ -811,11 +825,11 @@ def render(
     ctx: typer.Context,
     scene: Path = typer.Argument(..., help="scene JSON"),
     output: Path = typer.Option(..., "-o", "--output", help="the EXR to write"),
-    spp: int | None = typer.Option(None, "--spp", min=1, help="override the samples per pixel"),
+    spp: int | None = typer.Option(None, "--spp", min=1, metavar="N", help="override the samples per pixel (>= 1)"),
     preview: Path | None = typer.Option(None, "--preview", help="also write a PNG preview"),
     frame: int | None = typer.Option(None, "--frame", help="render this frame of the scene's animation as a still"),
     in_process: bool = typer.Option(False, "--in-process", help="render in this process, without a farm"),
-    n_workers: int = typer.Option(1, "--workers", min=1, help="workers of the temporary farm"),
+    n_workers: int = typer.Option(1, "--workers", min=1, metavar="N", help="workers of the temporary farm (>= 1)"),
     allow_outside: bool = typer.Option(False, "--allow-outside-files", help=_ALLOW_OUTSIDE_HELP),
     resolution: str | None = _RESOLUTION,
     camera: str | None = _CAMERA,
