@@ -62,7 +62,10 @@ RANDOM = os.environ.get("CLFARM_FUZZ_RANDOM", "") not in ("", "0")
     max_examples=EXAMPLES,
     deadline=None,
     derandomize=not RANDOM,  # the same examples every run: a failure reproduces
-    phases=[Phase.explicit, Phase.generate, Phase.target, Phase.shrink],
+    # No explicit phase: schemathesis 4 adds its coverage cases (every keyword's boundary values of
+    # every field) as explicit examples, and the Scene body's schema has grown to tens of thousands
+    # of them (a quarter of an hour of POST /v1/jobs alone); generated cases stay bounded.
+    phases=[Phase.generate, Phase.target, Phase.shrink],
     suppress_health_check=list(HealthCheck),
 )
 def test_api_conforms_to_openapi_yaml(case, farm):

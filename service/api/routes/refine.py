@@ -26,7 +26,7 @@ class RefineRequest(BaseModel):
     add_spp: int = Field(ge=1, description="samples per pixel to add: the job renders samples [spp, spp + add_spp) of every pixel")
 
 
-@router.post("/{job_id}/refine", status_code=202, response_model=Job, responses=error_responses(401, 404, 409, 422, 503))
+@router.post("/{job_id}/refine", status_code=202, response_model=Job, responses=error_responses(400, 401, 404, 409, 422, 503))
 def refine_job(req: RefineRequest, job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)) -> Job:
     """Render a done job on to more samples per pixel, adding them to its stored sums (only the new samples are rendered)."""
     check_job_owner(farm, user, job_id)
