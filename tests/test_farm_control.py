@@ -144,7 +144,8 @@ def test_drain_disable_enable_and_removing_offline_workers(farm_factory):
     for proc in (gone, lost):
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)
-    until(lambda: worker_named(farm, "w-gone")["state"] == "offline", timeout=10)
+    # both were killed at once, but their last heartbeats differ by up to an interval: wait for both
+    until(lambda: all(worker_named(farm, w)["state"] == "offline" for w in ("w-gone", "w-lost")), timeout=10)
     assert farm.client.control_worker("w-gone", "remove") is None
     assert worker_named(farm, "w-gone") is None and worker_named(farm, "w-lost")["state"] == "offline"
     table = clfarm(farm.url, "workers")
