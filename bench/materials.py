@@ -1,16 +1,32 @@
 """Throughput with the microfacet materials: samples per CPU-second, ours and Mitsuba 3's.
 
-``python -m bench.materials [--spp 64]`` renders examples/materials.json (the row
-of material balls) with clfarm's path tracer, and each scene of
-bench/mitsuba_material_references.py (one ball of a material on a floor, 64 x 64)
-with ours and with Mitsuba's ``scalar_rgb`` variant, and ``llvm_ad_rgb`` with
-``--llvm`` (this machine's libLLVM aborts the process compiling these scenes:
-"Cannot select: fminimum"; bench.pathtrace's Cornell box runs in it). Every render follows a
-warm-up render (program builds, JIT), and CPU seconds are the process's own
-(OPENBLAS_NUM_THREADS=1: numpy's BLAS threads otherwise spin after scene setup).
-The machine is shared: compare rates per CPU-second, and run it twice.
-examples/materials.json has a glTF ball, which Mitsuba has no model of, so its
-figure is ours alone.
+``python -m bench.materials [--runs 3] [--spp N] [--balls]`` renders
+examples/materials.json (the row of material balls) and examples/hdri.json (lit by
+the HDR sky alone) with clfarm's path tracer and with Mitsuba 3's ``scalar_rgb`` and
+``llvm_ad_rgb`` variants (the scenes mapped by bench/mitsuba_example_scenes.py:
+gltf_pbr as ``principled``, the rest plugin for plugin), each render in a process of
+its own (PoCL's LLVM and Dr.Jit's do not share one), the renderers interleaved run
+by run (A B C A B C ...), and prints each render, then the medians. ``--balls`` adds
+the one-material scenes of bench/mitsuba_material_references.py (64 x 64). Every
+render follows a warm-up render (program builds; llvm's JIT, at the same spp), and CPU seconds are the
+process's own, all its threads (PoCL's, Dr.Jit's), with OPENBLAS_NUM_THREADS=1
+(numpy's BLAS threads otherwise spin after scene setup). The last column is the
+image's mean, so that one sees both renderers drew about the same picture.
+
+``llvm_ad_rgb`` needs a libLLVM that Dr.Jit can load: Debian's ``libllvm19``
+(``apt install libllvm19``), found by ``DRJIT_LIBLLVM_PATH`` (set to the first of
+bench.pathtrace.LLVM_CANDIDATES that exists, /usr/lib/x86_64-linux-gnu/libLLVM.so.19.1,
+unless already set). The LLVM 15 of the earlier runs aborted compiling these scenes
+("Cannot select: fminimum"); LLVM 19 compiles them.
+
+Measured here (2 shared cores, load 12-16, 3 interleaved runs, medians, Msamples per
+CPU-second; ``python -m bench.materials --runs 3``):
+
+    scene (64 spp)              clfarm   scalar_rgb   llvm_ad_rgb
+    examples/materials.json     MAT_OURS     MAT_SCALAR         MAT_LLVM
+    examples/hdri.json          HDRI_OURS     HDRI_SCALAR         HDRI_LLVM
+
+Needs the ``bench`` extra (mitsuba).
 """
 
 from __future__ import annotations
@@ -21,82 +37,128 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import statistics  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from bench.pathtrace import LLVM_CANDIDATES, _cpu  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+SCENES = ("examples/materials.json", "examples/hdri.json")
+RENDERERS = ("clfarm", "scalar_rgb", "llvm_ad_rgb")
 
 
-def ours(d: dict, spp: int) -> tuple[float, float]:
-    """(wall s, CPU s) of one render of scene d at spp, after a 1-spp warm-up."""
+def _scene_dict(name: str, spp: int | None) -> tuple[dict, Path]:
+    """(our scene document, its folder) of a scene file or of ``ball:CASE``."""
+    if name.startswith("ball:"):
+        from bench.mitsuba_material_references import CASES, OUR_SPP, scene
+
+        return scene(CASES[name[5:]][0], spp or OUR_SPP), ROOT
+    path = ROOT / name
+    d = json.loads(path.read_text())
+    if spp:
+        d["integrator"]["spp"] = spp
+    return d, path.parent
+
+
+def _ours(d: dict, base: Path):
     from service.scene import validate_scene
+    from worker.assets import AssetSource
     from worker.render import render_frame
 
     warm = json.loads(json.dumps(d))
     warm["integrator"]["spp"] = 1
-    render_frame(validate_scene(warm))
-    d = {**d, "integrator": {**d["integrator"], "spp": spp}}
-    scene = validate_scene(d)
+    render_frame(validate_scene(warm), AssetSource(base))
     t0, c0 = time.perf_counter(), _cpu()
-    render_frame(scene)
-    return time.perf_counter() - t0, _cpu() - c0
+    image, _ = render_frame(validate_scene(d), AssetSource(base))
+    return time.perf_counter() - t0, _cpu() - c0, image.rgba[..., :3]
 
 
-def run_mitsuba(variant: str, bsdf: dict, spp: int) -> tuple[float, float]:
-    from bench.mitsuba_material_references import mitsuba_scene
+def _mitsuba(name: str, d: dict, variant: str):
+    import numpy as np
 
     if variant.startswith("llvm"):
-        for path in LLVM_CANDIDATES:
-            if os.path.exists(path):
-                os.environ.setdefault("DRJIT_LIBLLVM_PATH", path)
-                break
+        lib = next((p for p in LLVM_CANDIDATES if os.path.exists(p)), None)
+        if lib is None and "DRJIT_LIBLLVM_PATH" not in os.environ:
+            raise SystemExit("no libLLVM found: apt install libllvm19, or set DRJIT_LIBLLVM_PATH")
+        if lib is not None:
+            os.environ.setdefault("DRJIT_LIBLLVM_PATH", lib)
     import mitsuba as mi
 
     mi.set_variant(variant)
-    scene = mi.load_dict(mitsuba_scene(bsdf, spp))
-    import numpy as np
+    spp = d["integrator"]["spp"]
+    if name.startswith("ball:"):
+        from bench.mitsuba_material_references import CASES, mitsuba_scene
 
-    np.array(mi.render(scene, spp=1))  # warm-up (JIT for llvm)
+        md = mitsuba_scene(CASES[name[5:]][1], spp)
+    else:
+        from bench.mitsuba_example_scenes import scene_to_mitsuba
+
+        md = scene_to_mitsuba(d, (ROOT / name).parent)
+    scene = mi.load_dict(md)
+    # warm-up: for llvm at the same spp, so that the timed render reuses the kernels it compiled
+    np.array(mi.render(scene, spp=spp if variant.startswith("llvm") else 1))
     t0, c0 = time.perf_counter(), _cpu()
-    np.array(mi.render(scene, spp=spp))  # np.array: llvm evaluates lazily
-    return time.perf_counter() - t0, _cpu() - c0
+    image = np.array(mi.render(scene, spp=spp))  # np.array: llvm evaluates lazily
+    return time.perf_counter() - t0, _cpu() - c0, image[..., :3]
 
 
-def row(name: str, samples: int, wall: float, cpu: float) -> None:
-    print(f"{name:<48} {wall:8.2f} {samples / wall / 1e6:11.3f} {samples / max(cpu, 1e-9) / 1e6:9.3f}")
+def time_one(name: str, renderer: str, spp: int | None) -> dict:
+    """One render of scene `name` by `renderer` in this process, after a warm-up."""
+    d, base = _scene_dict(name, spp)
+    wall, cpu, image = _ours(d, base) if renderer == "clfarm" else _mitsuba(name, d, renderer)
+    samples = d["film"]["width"] * d["film"]["height"] * d["integrator"]["spp"]
+    return {"wall": wall, "cpu": cpu, "samples": samples, "mean": [round(float(x), 4) for x in image.reshape(-1, 3).mean(axis=0)]}
+
+
+def _in_process(name: str, renderer: str, spp: int | None) -> dict | str:
+    cmd = [sys.executable, "-m", "bench.materials", "--time-one", name, renderer]
+    if spp:
+        cmd += ["--spp", str(spp)]
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+    if proc.returncode != 0:
+        return f"failed (exit {proc.returncode}): {(proc.stderr.strip().splitlines() or ['?'])[-1][:90]}"
+    return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--spp", type=int, default=64, help="examples/materials.json's spp")
-    ap.add_argument("--ball-spp", type=int, default=256, help="the reference scenes' spp")
-    ap.add_argument("--skip-mitsuba", action="store_true")
-    ap.add_argument("--llvm", action="store_true", help="also Mitsuba's llvm_ad_rgb (here its libLLVM aborts on these scenes)")
+    ap.add_argument("--runs", type=int, default=3, help="interleaved runs of every renderer (medians are printed)")
+    ap.add_argument("--spp", type=int, default=None, help="samples per pixel (default: each scene's own)")
+    ap.add_argument("--scenes", nargs="*", default=list(SCENES), help="scene files (relative to the repository) or ball:CASE")
+    ap.add_argument("--renderers", nargs="*", default=list(RENDERERS), choices=RENDERERS)
+    ap.add_argument("--balls", action="store_true", help="also the one-material scenes of bench/mitsuba_material_references.py")
+    ap.add_argument("--time-one", nargs=2, metavar=("SCENE", "RENDERER"), help=argparse.SUPPRESS)
     args = ap.parse_args()
-    from bench.mitsuba_material_references import CASES, SIZE, scene
+    if args.time_one:
+        print(json.dumps(time_one(*args.time_one, args.spp)))
+        return
+    scenes = list(args.scenes)
+    if args.balls:
+        from bench.mitsuba_material_references import CASES
 
-    print(f"{'render':<48} {'wall s':>8} {'Msamples/s':>11} {'Ms/CPU-s':>9}   ({os.cpu_count()} CPUs)")
-    d = json.loads((ROOT / "examples" / "materials.json").read_text())
-    px = d["film"]["width"] * d["film"]["height"]
-    row(f"ours examples/materials.json {args.spp} spp", px * args.spp, *ours(d, args.spp))
-    variants = []
-    if not args.skip_mitsuba:
-        try:
-            import mitsuba  # noqa: F401
-
-            variants = ["scalar_rgb", "llvm_ad_rgb"] if args.llvm else ["scalar_rgb"]
-        except ImportError:
-            print("mitsuba is not installed: ours only")
-    n = SIZE * SIZE * args.ball_spp
-    for name, (material, bsdf) in CASES.items():
-        row(f"ours {name} {args.ball_spp} spp", n, *ours(scene(material, args.ball_spp), args.ball_spp))
-        for v in variants:
-            try:
-                row(f"mitsuba {v} {name}", n, *run_mitsuba(v, bsdf, args.ball_spp))
-            except Exception as e:  # noqa: BLE001 - a variant that cannot start (no LLVM) is reported, not fatal
-                print(f"mitsuba {v}: {type(e).__name__}: {str(e).splitlines()[0][:80]}")
+        scenes += [f"ball:{n}" for n in CASES]
+    rates: dict[tuple[str, str], list[float]] = {}
+    print(f"{'render':<46} {'wall s':>7} {'Ms/s':>7} {'Ms/CPU-s':>9}  mean   ({os.cpu_count()} CPUs)", flush=True)
+    for run in range(args.runs):
+        for name in scenes:
+            for renderer in args.renderers:
+                r = _in_process(name, renderer, args.spp)
+                label = f"{run + 1} {renderer} {name}"
+                if isinstance(r, str):
+                    print(f"{label:<46} {r}", flush=True)
+                    continue
+                n = r["samples"]
+                rates.setdefault((name, renderer), []).append(n / max(r["cpu"], 1e-9) / 1e6)
+                print(f"{label:<46} {r['wall']:7.2f} {n / r['wall'] / 1e6:7.3f} {n / max(r['cpu'], 1e-9) / 1e6:9.3f}  {r['mean']}", flush=True)
+    print(f"\nmedians, Msamples per CPU-second ({args.runs} runs)")
+    print(f"{'scene':<32}" + "".join(f"{r:>13}" for r in args.renderers) + "   clfarm / llvm")
+    for name in scenes:
+        med = {r: statistics.median(rates[(name, r)]) for r in args.renderers if (name, r) in rates}
+        ratio = f"{med['clfarm'] / med['llvm_ad_rgb']:8.2f}" if {"clfarm", "llvm_ad_rgb"} <= med.keys() else ""
+        print(f"{name:<32}" + "".join(f"{med[r]:13.3f}" if r in med else f"{'-':>13}" for r in args.renderers) + "   " + ratio)
 
 
 if __name__ == "__main__":

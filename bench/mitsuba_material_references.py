@@ -120,9 +120,10 @@ def render(name: str, spp: int, variant: str = "scalar_rgb"):
 
 
 def write_exr(path: Path, img, note: str) -> None:
+    """A float EXR of an (h, w, channels) image (zip-compressed), `note` in its header."""
     import OpenImageIO as oiio
 
-    spec = oiio.ImageSpec(img.shape[1], img.shape[0], 3, oiio.FLOAT)
+    spec = oiio.ImageSpec(img.shape[1], img.shape[0], img.shape[2], oiio.FLOAT)
     spec.attribute("compression", "zip")
     spec.attribute("clfarm:reference", note)
     out = oiio.ImageOutput.create(str(path))
