@@ -241,15 +241,18 @@ def time_one(name: str, renderer: str) -> tuple[float, float]:
 
     mi.set_variant(renderer)
     scene = mi.load_dict(to_mitsuba(d, OUT))
-    np.array(mi.render(scene, spp=1))  # warm-up (the JIT for llvm)
+    # warm-up: for llvm at the same spp, so that the timed render reuses the kernels it compiled
+    np.array(mi.render(scene, spp=spp if renderer.startswith("llvm") else 1))
     t0, c0 = time.perf_counter(), _cpu()
     np.array(mi.render(scene, spp=spp))
     return time.perf_counter() - t0, _cpu() - c0
 
 
-def speed(name: str) -> None:
-    """Each renderer in its own process (PoCL's LLVM and Dr.Jit's do not share one)."""
+def speed(name: str, runs: int = 3) -> None:
+    """Each renderer in its own process (PoCL's LLVM and Dr.Jit's do not share one), the renderers
+    interleaved run by run; the medians last."""
     import os
+    import statistics
     import subprocess
     import sys
 
@@ -257,19 +260,23 @@ def speed(name: str) -> None:
     n = d["film"]["width"] * d["film"]["height"] * d["integrator"]["spp"]
     print(f"{name}: {n / 1e6:.2f} M samples ({d['integrator']['spp']} spp)")
     print(f"{'renderer':<22}{'wall s':>8}{'Ms/s':>8}{'Ms/CPU-s':>10}")
-    for renderer in ("clfarm", "scalar_rgb", "llvm_ad_rgb") if name in SCENES else ("clfarm",):
-        proc = subprocess.run(
-            [sys.executable, "-m", "bench.mitsuba_light_camera_references", "--time-one", name, renderer],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            env={**os.environ, "OPENBLAS_NUM_THREADS": "1"},
-        )
-        if proc.returncode != 0:
-            print(f"{renderer:<22} failed: {(proc.stderr.strip().splitlines() or ['?'])[-1][:80]}")
-            continue
-        wall, cpu = json.loads(proc.stdout.strip().splitlines()[-1])
-        print(f"{renderer:<22}{wall:8.2f}{n / wall / 1e6:8.3f}{n / cpu / 1e6:10.3f}")
+    rates: dict[str, list[float]] = {}
+    for _ in range(runs):
+        for renderer in ("clfarm", "scalar_rgb", "llvm_ad_rgb") if name in SCENES else ("clfarm",):
+            proc = subprocess.run(
+                [sys.executable, "-m", "bench.mitsuba_light_camera_references", "--time-one", name, renderer],
+                cwd=ROOT,
+                capture_output=True,
+                text=True,
+                env={**os.environ, "OPENBLAS_NUM_THREADS": "1"},
+            )
+            if proc.returncode != 0:
+                print(f"{renderer:<22} failed: {(proc.stderr.strip().splitlines() or ['?'])[-1][:80]}")
+                continue
+            wall, cpu = json.loads(proc.stdout.strip().splitlines()[-1])
+            rates.setdefault(renderer, []).append(n / cpu / 1e6)
+            print(f"{renderer:<22}{wall:8.2f}{n / wall / 1e6:8.3f}{n / cpu / 1e6:10.3f}", flush=True)
+    print("medians, Ms/CPU-s: " + ", ".join(f"{r} {statistics.median(v):.3f}" for r, v in rates.items()))
 
 
 def main() -> None:
@@ -278,13 +285,14 @@ def main() -> None:
     ap.add_argument("--variant", default="scalar_rgb")
     ap.add_argument("--only", nargs="*", default=list(SCENES))
     ap.add_argument("--speed", metavar="NAME", help="time NAME (or a scene file, clfarm only) with both renderers instead")
+    ap.add_argument("--runs", type=int, default=3, help="with --speed: interleaved runs of each renderer")
     ap.add_argument("--time-one", nargs=2, metavar=("NAME", "RENDERER"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.time_one:
         print(json.dumps(time_one(*args.time_one)))
         return
     if args.speed:
-        speed(args.speed)
+        speed(args.speed, args.runs)
         return
     import OpenImageIO as oiio
 

@@ -1,6 +1,6 @@
 """Render the texture-driven materials' reference images with Mitsuba 3 (an independent renderer).
 
-``python -m bench.mitsuba_map_references [--spp 2048] [--only NAME ...]`` writes
+``python -m bench.mitsuba_map_references [--spp 4096] [--only NAME ...]`` writes
 tests/data/materials/maps/: the small textures of `textures` (float EXR, linear),
 and for each case of `CASES` NAME.json (the scene as a clfarm document, which
 tests/test_maps_mitsuba.py renders in process at `OUR_SPP`) and NAME-mitsuba.exr
@@ -24,7 +24,7 @@ or behind it):
 * ``normal_map``: a diffuse plane with a tangent-space normal map of gentle ridges
   (tilts below 13 degrees: the camera's rays meet the plane at 29 degrees or more,
   so no mirror direction leaves below it and our valid-reflection bend, which
-  Mitsuba has not, never acts), lit by the square light alone; Mitsuba's
+  Mitsuba has not, never acts), lit by the square light alone (radiance 40); Mitsuba's
   ``normalmap`` BSDF (its frame: s = ∂p/∂u, t = n × s, the rectangle's +u / +v as
   ours). Not under the environment: there Mitsuba 3.9.1's normalmap is too dark. A
   plane of one constant 20-degree tilt under a uniform sky of radiance L has the
@@ -134,6 +134,7 @@ CASES: dict[str, dict] = {
             "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.6, 0.6, 0.6]}},
         },
         "env": 0.0,  # the area light alone: Mitsuba's normalmap under an environment is too dark (module doc)
+        "light": 40.0,  # brighter, so the shading of the ridges is well above the errors' softening of 0.05
     },
     "opacity": {
         "ours": {"type": "diffuse", "two_sided": False},
@@ -189,7 +190,7 @@ def scene(name: str, spp: int = OUR_SPP) -> dict:
             "type": "rectangle",
             "material": {"type": "diffuse", "two_sided": False},
             "transform": [{"matrix": LIGHT}],
-            "emission": [LIGHT_RADIANCE] * 3,
+            "emission": [case.get("light", LIGHT_RADIANCE)] * 3,
         },
     ]
     card = case.get("card")
@@ -228,7 +229,7 @@ def mitsuba_scene(name: str, spp: int) -> dict:
             "type": "rectangle",
             "to_world": T(LIGHT),
             "bsdf": _GREY,
-            "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [LIGHT_RADIANCE] * 3}},
+            "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [case.get("light", LIGHT_RADIANCE)] * 3}},
         },
     }
     if (env := case.get("env", ENV_RADIANCE)) > 0.0:
@@ -258,7 +259,7 @@ def write_textures(out: Path) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--spp", type=int, default=2048)
+    ap.add_argument("--spp", type=int, default=4096)
     ap.add_argument("--variant", default="scalar_rgb")
     ap.add_argument("--only", nargs="*", default=None, help="case names (default: all)")
     ap.add_argument("-o", "--output", type=Path, default=OUT)

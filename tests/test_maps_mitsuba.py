@@ -89,6 +89,19 @@ def test_the_texture_lands_where_mitsuba_has_it(ours_and_reference):
     assert np.quantile(rel, 0.99) < 0.08, f"{name}: 99th percentile of 4x4 block errors {np.quantile(rel, 0.99):.4f}"
 
 
+@pytest.mark.parametrize("name,field", [("normal_map", "normal_map"), ("opacity", "opacity")])
+def test_without_the_map_the_comparison_fails(name, field):
+    """The references see the maps: the same scene without the normal map (or the mask) is
+    far outside the block bound above."""
+    d = json.loads((DATA / f"{name}.json").read_text())
+    for shape in d["shapes"]:
+        shape["material"].pop(field, None)
+    d["integrator"]["spp"] = 64
+    image, _ = render_frame(validate_scene(d), AssetSource(DATA))
+    bo, br = blocks(image.rgba[..., :3].astype(np.float64), 16), blocks(read_exr(DATA / f"{name}-mitsuba.exr"), 16)
+    assert (np.abs(bo - br) / (br + 0.05)).max() > 0.05, name
+
+
 @pytest.mark.parametrize("tilt_deg", [20.0, 40.0])
 def test_a_tilted_normal_under_a_uniform_sky_is_the_view_factor(tilt_deg):
     """A numeric reference instead of Mitsuba's (module doc): a diffuse plane whose normal map
