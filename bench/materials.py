@@ -19,12 +19,17 @@ bench.pathtrace.LLVM_CANDIDATES that exists, /usr/lib/x86_64-linux-gnu/libLLVM.s
 unless already set). The LLVM 15 of the earlier runs aborted compiling these scenes
 ("Cannot select: fminimum"); LLVM 19 compiles them.
 
-Measured here (2 shared cores, load 12-16, 3 interleaved runs, medians, Msamples per
-CPU-second; ``python -m bench.materials --runs 3``):
+Measured here (2 cores shared with other work, load 12-19, PoCL CPU, Mitsuba 3.9.1
+with LLVM 19; 3 interleaved runs, medians, Msamples per CPU-second;
+``python -m bench.materials --runs 3``):
 
-    scene (64 spp)              clfarm   scalar_rgb   llvm_ad_rgb
-    examples/materials.json     MAT_OURS     MAT_SCALAR         MAT_LLVM
-    examples/hdri.json          HDRI_OURS     HDRI_SCALAR         HDRI_LLVM
+    scene (64 spp)              clfarm   scalar_rgb   llvm_ad_rgb   clfarm / llvm
+    examples/materials.json      1.27       0.51         0.87           1.46
+    examples/hdri.json           1.71       0.70         1.51           1.13
+
+(runs: materials 1.16-1.45 / 0.51-0.56 / 0.81-0.90, hdri 1.63-2.01 / 0.70-0.74 /
+1.23-1.63). The image means agree to 0.1 % on hdri.json and 0.7 % on materials.json
+(its gltf_pbr ball is Mitsuba's principled there, its rough plastic Mitsuba's table).
 
 Needs the ``bench`` extra (mitsuba).
 """
@@ -151,8 +156,9 @@ def main() -> None:
                     print(f"{label:<46} {r}", flush=True)
                     continue
                 n = r["samples"]
-                rates.setdefault((name, renderer), []).append(n / max(r["cpu"], 1e-9) / 1e6)
-                print(f"{label:<46} {r['wall']:7.2f} {n / r['wall'] / 1e6:7.3f} {n / max(r['cpu'], 1e-9) / 1e6:9.3f}  {r['mean']}", flush=True)
+                per_cpu = n / max(r["cpu"], 1e-9) / 1e6
+                rates.setdefault((name, renderer), []).append(per_cpu)
+                print(f"{label:<46} {r['wall']:7.2f} {n / r['wall'] / 1e6:7.3f} {per_cpu:9.3f}  {r['mean']}", flush=True)
     print(f"\nmedians, Msamples per CPU-second ({args.runs} runs)")
     print(f"{'scene':<32}" + "".join(f"{r:>13}" for r in args.renderers) + "   clfarm / llvm")
     for name in scenes:

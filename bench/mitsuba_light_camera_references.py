@@ -14,11 +14,15 @@ film of a to_world scale), so no number changes on the way.
 tracer and Mitsuba's scalar_rgb and llvm_ad_rgb (where a libLLVM is found: the
 candidates of bench/pathtrace.py), after a warm-up each, and prints Msamples per
 second and per CPU-second (this process's, PoCL's and Dr.Jit's threads included);
-``--speed examples/hdri.json`` times a scene file with clfarm alone (its materials and
-textures are not all mapped to Mitsuba here). Measured here (2 shared cores, PoCL
-3.0-rc2, load ~5): envmap 3.5 Ms/CPU-s vs scalar_rgb 1.0; examples/hdri.json at 64 spp
-1.8-2.0 Ms/CPU-s; llvm_ad_rgb fails to JIT these scenes with the LLVM 15 found here
-("Cannot select: fminimum").
+``--speed examples/hdri.json`` times a scene file with clfarm alone (bench.materials
+times it against Mitsuba too: bench/mitsuba_example_scenes.py maps it). ``--runs N``
+(default 3) interleaves the renderers run by run and prints the medians. llvm_ad_rgb
+needs Debian's libllvm19 (``apt install libllvm19``; DRJIT_LIBLLVM_PATH, set to the
+first of bench.pathtrace.LLVM_CANDIDATES that exists unless already set); the LLVM 15
+of the earlier runs aborted compiling these scenes ("Cannot select: fminimum").
+Measured here (2 shared cores, load 12-19, PoCL CPU, Mitsuba 3.9.1 with LLVM 19, 3
+interleaved runs, medians; ``--speed envmap``): envmap 2.51 Ms/CPU-s, scalar_rgb 0.76,
+llvm_ad_rgb 1.90.
 Needs the ``bench`` extra (``pip install -e '.[bench]'``).
 """
 

@@ -184,7 +184,12 @@ def scene(name: str, spp: int = OUR_SPP) -> dict:
     """The clfarm scene document of a case."""
     case = CASES[name]
     shapes = [
-        {"name": "plane", "type": "rectangle", "material": copy.deepcopy(case["ours"]), "transform": [{"matrix": case.get("plane", PLANE)}]},
+        {
+            "name": "plane",
+            "type": "rectangle",
+            "material": copy.deepcopy(case["ours"]),
+            "transform": [{"matrix": case.get("plane", PLANE)}],
+        },
         {
             "name": "light",
             "type": "rectangle",

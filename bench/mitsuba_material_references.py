@@ -1,6 +1,6 @@
 """Render the microfacet materials' reference images with Mitsuba 3 (an independent renderer).
 
-``python -m bench.mitsuba_material_references --spp 2048`` wrote tests/data/materials/:
+``python -m bench.mitsuba_material_references --spp 4096`` wrote tests/data/materials/:
 for each case of `CASES`, NAME.exr (Mitsuba 3.9.1, variant scalar_rgb) and
 NAME.json, the same scene as a clfarm scene document, which
 tests/test_materials_mitsuba.py renders in process and compares with the EXR.
@@ -14,6 +14,9 @@ Mitsuba's rule, which clfarm's path tracer also uses). Each material is given to
 both renderers in its own words (`CASES`: our contract's fields, Mitsuba's
 plugin and parameters), with the exterior index 1 on both sides (Mitsuba's default
 exterior is air, 1.000277: it is set to 1 here).
+
+The texture-driven features (maps, anisotropy, textured emission, two_sided) have
+references of their own: bench/mitsuba_map_references.py.
 
 Needs the ``bench`` extra (mitsuba).
 """
