@@ -222,6 +222,132 @@ end_header
 """
 
 
+
+# The rough BSDFs (GGX named: Mitsuba's default beckmann is rendered as GGX with a warning), a thin lens,
+# the mitchell filter and the spot and directional emitters.
+ROUGH = """<scene version="3.0.0">
+    <integrator type="path"><integer name="max_depth" value="8"/></integrator>
+    <sensor type="thinlens">
+        <float name="fov" value="40"/><float name="aperture_radius" value="0.04"/><float name="focus_distance" value="4.6"/>
+        <transform name="to_world"><lookat origin="0, 1.6, 4.5" target="0, 0.4, 0" up="0, 1, 0"/></transform>
+        <sampler type="independent"><integer name="sample_count" value="64"/></sampler>
+        <film type="hdrfilm"><integer name="width" value="48"/><integer name="height" value="32"/>
+            <rfilter type="mitchell"/></film>
+    </sensor>
+    <bsdf type="diffuse" id="floor"><rgb name="reflectance" value="0.6, 0.6, 0.55"/></bsdf>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="4"/><rotate x="1" angle="-90"/></transform>
+        <ref id="floor"/>
+    </shape>
+    <shape type="sphere"><point name="center" x="-1.2" y="0.5" z="0"/><float name="radius" value="0.5"/>
+        <bsdf type="roughconductor"><string name="material" value="Cu"/><string name="distribution" value="ggx"/>
+            <float name="alpha" value="0.2"/></bsdf></shape>
+    <shape type="sphere"><point name="center" x="0" y="0.5" z="0.3"/><float name="radius" value="0.5"/>
+        <bsdf type="roughplastic"><string name="distribution" value="ggx"/><float name="alpha" value="0.1"/>
+            <rgb name="diffuse_reflectance" value="0.1, 0.3, 0.7"/></bsdf></shape>
+    <shape type="sphere"><point name="center" x="1.2" y="0.5" z="0"/><float name="radius" value="0.5"/>
+        <bsdf type="roughdielectric"><string name="distribution" value="ggx"/><float name="alpha" value="0.15"/>
+            <float name="int_ior" value="1.5"/></bsdf></shape>
+    <shape type="rectangle">
+        <transform name="to_world"><scale x="0.5" y="0.4"/><rotate y="1" angle="20"/><translate x="0.6" y="0.4" z="1.4"/></transform>
+        <bsdf type="thindielectric"/></shape>
+    <emitter type="spot">
+        <transform name="to_world"><lookat origin="1.5, 3.5, 2" target="0, 0, 0" up="0, 1, 0"/></transform>
+        <rgb name="intensity" value="40, 36, 30"/><float name="cutoff_angle" value="35"/><float name="beam_width" value="25"/>
+    </emitter>
+    <emitter type="directional"><vector name="direction" x="-0.4" y="-1" z="-0.3"/><rgb name="irradiance" value="0.8, 0.85, 1"/></emitter>
+    <emitter type="constant"><rgb name="radiance" value="0.1"/></emitter>
+</scene>
+"""
+
+# An orthographic sensor, the catmullrom filter, an EXR environment map turned by to_world and a normal map.
+ORTHO_ENVMAP = """<scene version="3.0.0">
+    <integrator type="path"><integer name="max_depth" value="6"/></integrator>
+    <sensor type="orthographic">
+        <transform name="to_world"><scale x="1.6" y="1.6"/><lookat origin="0, 3, 3" target="0, 0.3, 0" up="0, 1, 0"/></transform>
+        <sampler type="independent"><integer name="sample_count" value="64"/></sampler>
+        <film type="hdrfilm"><integer name="width" value="32"/><integer name="height" value="32"/>
+            <rfilter type="catmullrom"/></film>
+    </sensor>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="3"/><rotate x="1" angle="-90"/></transform>
+        <bsdf type="diffuse"><rgb name="reflectance" value="0.5"/></bsdf>
+    </shape>
+    <shape type="sphere"><point name="center" x="-0.6" y="0.5" z="0"/><float name="radius" value="0.5"/>
+        <bsdf type="diffuse"><rgb name="reflectance" value="0.8, 0.7, 0.3"/></bsdf></shape>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="0.5"/><rotate x="1" angle="-60"/><translate x="0.7" y="0.5" z="0.2"/></transform>
+        <bsdf type="normalmap">
+            <texture type="bitmap" name="normalmap"><string name="filename" value="textures/tilts.png"/><boolean name="raw" value="true"/>
+                <string name="filter_type" value="nearest"/></texture>
+            <bsdf type="diffuse"><rgb name="reflectance" value="0.7"/></bsdf>
+        </bsdf>
+    </shape>
+    <emitter type="envmap"><string name="filename" value="textures/sky.exr"/><float name="scale" value="1.5"/>
+        <transform name="to_world"><rotate y="1" angle="40"/></transform></emitter>
+</scene>
+"""
+
+# Bitmap wrap modes (repeat, mirror, clamp) under a to_uv scale and offset, nearest and bilinear.
+WRAP = """<scene version="3.0.0">
+    <integrator type="path"><integer name="max_depth" value="2"/></integrator>
+    <sensor type="perspective">
+        <float name="fov" value="50"/>
+        <transform name="to_world"><lookat origin="0, 0, 4" target="0, 0, 0" up="0, 1, 0"/></transform>
+        <sampler type="independent"><integer name="sample_count" value="64"/></sampler>
+        <film type="hdrfilm"><integer name="width" value="48"/><integer name="height" value="32"/>
+            <rfilter type="box"/></film>
+    </sensor>
+{planes}
+    <emitter type="constant"/>
+</scene>
+"""
+
+WRAP_PLANE = """    <shape type="rectangle">
+        <transform name="to_world"><scale value="0.55"/><translate x="{x}" y="{y}"/></transform>
+        <bsdf type="diffuse"><texture type="bitmap" name="reflectance"><string name="filename" value="textures/corners.png"/>
+            <string name="wrap_mode" value="{mode}"/><string name="filter_type" value="{filter}"/>
+            <transform name="to_uv"><scale x="2.5" y="2"/><translate x="-0.25" y="-0.5"/></transform></texture></bsdf>
+    </shape>"""
+
+
+def wrap_xml() -> str:
+    planes = [
+        WRAP_PLANE.format(x=(i - 1) * 1.2, y=0.6 - 1.2 * j, mode=mode, filter=filt)
+        for j, filt in enumerate(("nearest", "bilinear"))
+        for i, mode in enumerate(("repeat", "mirror", "clamp"))
+    ]
+    return WRAP.format(planes="\n".join(planes))
+
+
+def write_tilts_png(path: Path) -> None:
+    """A 4×4 tangent-space normal map: four quadrants tilted 30° toward +u, −u, +v and −v (8-bit, raw)."""
+    import OpenImageIO as oiio
+
+    s, c = np.sin(np.radians(30)), np.cos(np.radians(30))
+    normals = np.zeros((4, 4, 3))
+    normals[:2, :2], normals[:2, 2:], normals[2:, :2], normals[2:, 2:] = [s, 0, c], [-s, 0, c], [0, s, c], [0, -s, c]
+    img = np.round((normals * 0.5 + 0.5) * 255).astype(np.uint8)
+    out = oiio.ImageOutput.create(str(path))
+    out.open(str(path), oiio.ImageSpec(4, 4, 3, oiio.UINT8))
+    out.write_image(img)
+    out.close()
+
+
+def write_sky_exr(path: Path) -> None:
+    """A 16×8 latitude-longitude sky: brighter toward the top, with a warm patch on one side."""
+    import OpenImageIO as oiio
+
+    y, x = np.mgrid[0:8, 0:16]
+    img = np.zeros((8, 16, 3), np.float32)
+    img[...] = (0.2 + 0.8 * (1 - y / 7.0))[..., None] * np.array([0.6, 0.8, 1.0], np.float32)
+    img[1:4, 3:6] = [4.0, 3.0, 1.5]
+    out = oiio.ImageOutput.create(str(path))
+    out.open(str(path), oiio.ImageSpec(16, 8, 3, oiio.FLOAT))
+    out.write_image(img)
+    out.close()
+
+
 def write_scenes() -> None:
     (FOLDER / "meshes").mkdir(parents=True, exist_ok=True)
     (FOLDER / "meshes" / "tetra.obj").write_text(TETRA_OBJ)
@@ -229,6 +355,11 @@ def write_scenes() -> None:
     (FOLDER / "meshes" / "uvquad.obj").write_text(UVQUAD_OBJ)
     (FOLDER / "textures").mkdir(exist_ok=True)
     write_corners_png(FOLDER / "textures" / "corners.png")
+    write_tilts_png(FOLDER / "textures" / "tilts.png")
+    write_sky_exr(FOLDER / "textures" / "sky.exr")
+    (FOLDER / "rough.xml").write_text(ROUGH)
+    (FOLDER / "ortho_envmap.xml").write_text(ORTHO_ENVMAP)
+    (FOLDER / "wrap.xml").write_text(wrap_xml())
     (FOLDER / "textured.xml").write_text(TEXTURED)
     (FOLDER / "metals.xml").write_text(METALS)
     (FOLDER / "glass.xml").write_text(GLASS)
@@ -248,13 +379,13 @@ def render(path: Path, spp: int) -> tuple[np.ndarray, float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--spp", type=int, default=1024)
-    ap.add_argument("--only", default=None, help="one scene's name (e.g. metals)")
+    ap.add_argument("--only", default=None, help="scene names, comma separated (e.g. metals,rough)")
     args = ap.parse_args()
     write_scenes()
     import OpenImageIO as oiio
 
     for path in sorted(FOLDER.glob("*.xml")):
-        if args.only and path.stem != args.only:
+        if args.only and path.stem not in args.only.split(","):
             continue
         img, seconds = render(path, args.spp)
         out_path = str(path.with_suffix(".exr"))

@@ -2,8 +2,8 @@
 
 Every texture becomes rows of linear-RGB texels, one texture after another in
 one float4 buffer, and a `tex_info` record (kernels/layout/textures.py: TEXTURE,
-two float4): (offset, width, height, flags | levels << 8) as int32 bits, and
-(scale u, scale v, first level, 0).
+three float4): (offset, width, height, flags | wrap modes << 1 | levels << 8) as int32
+bits, (scale u, scale v, first level, 0) and (offset u, offset v, 0, 0).
 A bilinear texture carries its mip pyramid (`mip_levels`: each level half the
 last, rounded up, by averaging 2×2 blocks, down to 1×1), one `tex_levels` row
 (offset, width, height, 0) per level; a nearest one has only level 0. A
@@ -35,7 +35,7 @@ class TextureLimitError(ValueError):
 @dataclass
 class TextureAtlas:
     texels: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))  # (n, 4) float32
-    info: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 4), np.float32))  # (k, 2, 4) float32
+    info: np.ndarray = field(default_factory=lambda: np.zeros((0, _TEXTURE.itemsize // 16, 4), np.float32))  # (k, 3, 4) float32
     levels: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))  # (l, 4) float32
     _index: dict = field(default_factory=dict)
     _images: dict = field(default_factory=dict)  # _source(texture) -> (first level row, number of levels)
@@ -59,6 +59,8 @@ class TextureAtlas:
             # row 0 is the top (v = 1): color0 at the bottom left, (u, v) = (0, 0)
             first, n_levels = self._append(np.stack([np.stack([c1, c0]), np.stack([c0, c1])]), mipmapped)
             scale = (texture.scale[0] * texture.checks[0] / 2.0, texture.scale[1] * texture.checks[1] / 2.0)
+            # the 2×2 image holds checks/2 × checks/2 of the unit square: an offset in (u, v) units scales with it
+            offset = (texture.offset[0] * texture.checks[0] / 2.0, texture.offset[1] * texture.checks[1] / 2.0)
         elif isinstance(texture, ImageTexture):
             if self._source(texture) not in self._images:
                 from service.scene.texturefile import load_texture
@@ -71,16 +73,23 @@ class TextureAtlas:
                     raise TextureLimitError(f"{where}: the textures' {total} texels exceed the limit max_texture_texels={max_texels}")
                 self.add_decoded(texture, image)
             first, n_levels = self._images[self._source(texture)]
-            scale = texture.scale
+            scale, offset = texture.scale, texture.offset
         else:  # pragma: no cover - the contract admits no other type
             raise TypeError(type(texture))
         level = self._level_rows[first].view(_LEVEL)[0]
         rec = np.zeros(1, _TEXTURE)
         rec["offset"], rec["width"], rec["height"] = level["offset"], level["width"], level["height"]
-        rec["flags"] = (0 if mipmapped else TEX_FLAG_NEAREST) | (n_levels << layout.FLAGS["TEX_LEVELS_SHIFT"])
+        wrap_u, wrap_v = (layout.WRAP_CODES[m] for m in texture.wrap_modes())
+        rec["flags"] = (
+            (0 if mipmapped else TEX_FLAG_NEAREST)
+            | (wrap_u << layout.FLAGS["TEX_WRAP_U_SHIFT"])
+            | (wrap_v << layout.FLAGS["TEX_WRAP_V_SHIFT"])
+            | (n_levels << layout.FLAGS["TEX_LEVELS_SHIFT"])
+        )
         rec["scale"] = scale
         rec["first_level"] = first
-        self._rows.append(rec.view(np.float32).reshape(2, 4))
+        rec["uv_offset"] = offset
+        self._rows.append(rec.view(np.float32).reshape(-1, 4))
         self._index[key] = len(self._rows) - 1
         return self._index[key]
 

@@ -3,15 +3,20 @@
 //
 //   texels      float4 per texel, linear RGB (w unused): every mip level of every
 //               texture, rows top first
-//   tex_info    float4 x2 per texture: (offset, width, height, flags) as int bits,
-//               (scale u, scale v, first level row as int bits, 0)
+//   tex_info    float4 x3 per texture: (offset, width, height, flags) as int bits,
+//               (scale u, scale v, first level row as int bits, 0), (offset u, offset v, 0, 0)
 //   tex_levels  float4 per mip level: (offset, width, height, 0) as int bits;
 //               level 0 is the image, each next one half the size (box filtered)
-// flags: bit 0 nearest (else bilinear), bits 8-15 the number of mip levels.
+// flags: bit 0 nearest (else bilinear), bits 1-2 u's and 3-4 v's wrap mode, bits 8-15 the
+// number of mip levels.
 //
-// The lookup point (su u, sv v) repeats outside [0, 1); texel row 0 is v = 1 (the
-// top of the picture, as OBJ texture coordinates run). Bilinear filtering wraps
-// around the edges, as the repetition does.
+// The lookup point (su u + ou, sv v + ov) is brought into [0, 1] by its axis's wrap mode:
+// repeat (s - floor s), mirror (period 2, every other period reversed: glTF's
+// MIRRORED_REPEAT, Mitsuba's mirror) or clamp (to [0, 1]: CLAMP_TO_EDGE); texel row 0 is
+// v = 1 (the top of the picture, as OBJ texture coordinates run). Bilinear filtering
+// wraps around the edges when repeating; mirror and clamp repeat the edge texel (on the
+// mirrored lattice texel -1 is texel 0 and the blend is symmetric about the edge, so
+// folding the point first and clamping the texel index is the mirrored lattice's blend).
 //
 // Mip level (Williams 1983, "Pyramidal parametrics"; pbrt-v4 §10.4.3): D = log2 L, with L the footprint's width in
 // texels of level 0, blended linearly between levels floor(D) and floor(D) + 1.
@@ -45,6 +50,23 @@ inline lf lf_log2(lf x) {
 // i mod n for i in [-n, 2n).
 inline li tex_wrap(li i, li n) { return i < 0 ? i + n : (i >= n ? i - n : i); }
 
+// The texel index i in [-1, n] of a bilinear blend: wrapped (repeat) or clamped to the edge
+// (clamp, mirror).
+inline li tex_index(li i, li n, li mode) {
+    const li edge = i < 0 ? LI(0) : (i >= n ? n - 1 : i);
+    return mode == TEX_WRAP_REPEAT ? tex_wrap(i, n) : edge;
+}
+
+// The lookup coordinate s brought into [0, 1] by the wrap mode (TEX_WRAP_*).
+inline lf tex_wrap_coord(lf s, li mode) {
+    const lf repeat = s - lf_floor(s);
+    const lf s_half = s * 0.5f;
+    const lf r2 = 2.0f * (s_half - lf_floor(s_half));  // s mod 2, in [0, 2)
+    const lf mirror = r2 > 1.0f ? 2.0f - r2 : r2;
+    const lf clamp = s < 0.0f ? LF(0.0f) : (s > 1.0f ? LF(1.0f) : s);
+    return mode == TEX_WRAP_MIRROR ? mirror : (mode == TEX_WRAP_CLAMP ? clamp : repeat);
+}
+
 inline lv3 tex_texel(__global const float4* texels, li offset, li w, li x, li y) {
     return gather_f3(texels, offset + y * w + x);
 }
@@ -57,14 +79,16 @@ inline lv3 tex_nearest(__global const float4* texels, li offset, li w, li h, lf 
     return tex_texel(texels, offset, w, x, y);
 }
 
-// The bilinear blend of the four texel centres around (s, t) in [0, 1)^2, wrapping.
-inline lv3 tex_bilinear(__global const float4* texels, li offset, li w, li h, lf s, lf t) {
+// The bilinear blend of the four texel centres around (s, t) in [0, 1]^2, the edges by
+// the wrap modes mu, mv.
+inline lv3 tex_bilinear(__global const float4* texels, li offset, li w, li h, lf s, lf t, li mu, li mv) {
     // texel space: x right from the left edge, y down from the top (v = 1)
     const lf px = s * li_to_lf(w) - 0.5f, py = (1.0f - t) * li_to_lf(h) - 0.5f;
     const lf fx0 = lf_floor(px), fy0 = lf_floor(py);
     const lf wx = px - fx0, wy = py - fy0;
-    const li x0 = tex_wrap(lf_to_li(fx0), w), y0 = tex_wrap(lf_to_li(fy0), h);
-    const li x1 = tex_wrap(x0 + 1, w), y1 = tex_wrap(y0 + 1, h);
+    const li ix = lf_to_li(fx0), iy = lf_to_li(fy0);
+    const li x0 = tex_index(ix, w, mu), y0 = tex_index(iy, h, mv);
+    const li x1 = tex_index(ix + 1, w, mu), y1 = tex_index(iy + 1, h, mv);
     const lv3 c00 = tex_texel(texels, offset, w, x0, y0), c10 = tex_texel(texels, offset, w, x1, y0);
     const lv3 c01 = tex_texel(texels, offset, w, x0, y1), c11 = tex_texel(texels, offset, w, x1, y1);
     const lv3 top = v3_add(v3_scale(c00, 1.0f - wx), v3_scale(c10, wx));
@@ -72,9 +96,10 @@ inline lv3 tex_bilinear(__global const float4* texels, li offset, li w, li h, lf
     return v3_add(v3_scale(top, 1.0f - wy), v3_scale(bottom, wy));
 }
 
-inline lv3 tex_level_bilinear(__global const float4* texels, __global const float4* levels, li level, lf s, lf t) {
+inline lv3 tex_level_bilinear(__global const float4* texels, __global const float4* levels, li level, lf s, lf t, li mu,
+                              li mv) {
     const lv4 l = gather_f4(levels, level);
-    return tex_bilinear(texels, lf_as_li(l.x), lf_as_li(l.y), lf_as_li(l.z), s, t);
+    return tex_bilinear(texels, lf_as_li(l.x), lf_as_li(l.y), lf_as_li(l.z), s, t, mu, mv);
 }
 
 // The RGB of texture `tex` (valid in every lane) at (u, v), for a footprint `width`
@@ -82,11 +107,11 @@ inline lv3 tex_level_bilinear(__global const float4* texels, __global const floa
 inline lv3 texture_eval(__global const float4* texels, __global const float4* info, __global const float4* levels,
                         li tex, lv2 uv, lf width) {
     const lv4 a = gather_f4(info, TEX_REC_FLOAT4S * tex);                       // offset width height flags
-    const lv4 b = gather_f4(info, TEX_REC_FLOAT4S * tex + TEX_REC_SCALE / 4);  // scale first_level
+    const lv4 b = gather_f4(info, TEX_REC_FLOAT4S * tex + TEX_REC_SCALE / 4);      // scale first_level
+    const lv4 o = gather_f4(info, TEX_REC_FLOAT4S * tex + TEX_REC_UV_OFFSET / 4);  // uv offset
     const li offset = lf_as_li(a.x), w = lf_as_li(a.y), h = lf_as_li(a.z), flags = lf_as_li(a.w);
-    lf s = uv.x * b.x, t = uv.y * b.y;
-    s = s - lf_floor(s);
-    t = t - lf_floor(t);
+    const li mu = (flags >> TEX_WRAP_U_SHIFT) & TEX_WRAP_MASK, mv = (flags >> TEX_WRAP_V_SHIFT) & TEX_WRAP_MASK;
+    const lf s = tex_wrap_coord(uv.x * b.x + o.x, mu), t = tex_wrap_coord(uv.y * b.y + o.y, mv);
     const li nearest = (flags & TEX_FLAG_NEAREST) != 0;
     lv3 c = v3_splat(LF(0.0f));
     if (lany(nearest)) c = tex_nearest(texels, offset, w, h, s, t);
@@ -101,10 +126,10 @@ inline lv3 texture_eval(__global const float4* texels, __global const float4* in
         const li l0 = lf_to_li(D);
         const lf f = D - li_to_lf(l0);
         const li first = lf_as_li(b.z);
-        lv3 cs = tex_level_bilinear(texels, levels, first + l0, s, t);
+        lv3 cs = tex_level_bilinear(texels, levels, first + l0, s, t, mu, mv);
         const li blend = smooth & (f > 0.0f);
         if (lany(blend)) {
-            const lv3 c1 = tex_level_bilinear(texels, levels, first + (blend ? l0 + 1 : l0), s, t);
+            const lv3 c1 = tex_level_bilinear(texels, levels, first + (blend ? l0 + 1 : l0), s, t, mu, mv);
             cs = v3_add(v3_scale(cs, 1.0f - f), v3_scale(c1, f));
         }
         c = v3_sel(smooth, cs, c);

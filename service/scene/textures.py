@@ -13,9 +13,15 @@ triple or one of these:
 * ``checkerboard``  ``color0`` and ``color1`` in ``checks`` = (nu, nv) squares over
                     the unit (u, v) square; ``color0`` at (0, 0).
 
-Both take ``scale`` = (su, sv): the lookup is at (su·u, sv·v), repeating outside
-[0, 1) (``scale: [4, 4]`` tiles an image four times each way), and ``filter``:
-``bilinear`` (the default for images) or ``nearest`` (the checkerboard's).
+Both take ``scale`` = (su, sv) and ``offset`` = (ou, ov): the lookup is at
+(su·u + ou, sv·v + ov), repeating outside [0, 1) (``scale: [4, 4]`` tiles an
+image four times each way), and ``filter``: ``bilinear`` (the default for images)
+or ``nearest`` (the checkerboard's). An image's ``wrap`` says what lies outside
+[0, 1) instead, for both axes (``"clamp"``) or each (``["repeat", "mirror"]``, u then
+v): ``repeat`` (the default), ``mirror`` (every other repetition reversed: glTF's
+MIRRORED_REPEAT, Mitsuba's ``mirror``) or ``clamp`` (the edge texels stretched
+outward: CLAMP_TO_EDGE). Bilinear filtering blends across a repeating edge with the
+opposite one; a clamped or mirrored edge blends with itself.
 
 A ``bilinear`` texture is mipmapped (Williams 1983, "Pyramidal parametrics"): the level is
 D = log2 L, L the width in texels of the pixel's footprint on the surface,
@@ -39,13 +45,16 @@ The sum of all image textures' texels is bounded by the limit
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Literal, cast
 
 from pydantic import BaseModel, Discriminator, Field, Tag, model_validator
 
 from .types import Albedo, ContractModel, Sha256, external_format
 
 TEXTURE_FORMATS = ("png", "jpg", "jpeg", "tif", "tiff", "exr")
+WrapMode = Literal["repeat", "mirror", "clamp"]
+UvOffset = tuple[Annotated[float, Field(ge=-1.0e6, le=1.0e6)], Annotated[float, Field(ge=-1.0e6, le=1.0e6)]]
+_OFFSET_DESCRIPTION = "(ou, ov): added to the scaled (u, v) before the lookup, (su·u + ou, sv·v + ov)"
 
 
 class ImageTexture(ContractModel):
@@ -62,9 +71,20 @@ class ImageTexture(ContractModel):
     scale: tuple[Annotated[float, Field(gt=0.0, le=1.0e6)], Annotated[float, Field(gt=0.0, le=1.0e6)]] = Field(
         default=(1.0, 1.0), description="(su, sv): the lookup is at (su·u, sv·v), repeating outside [0, 1)"
     )
+    offset: UvOffset = Field(default=(0.0, 0.0), description=_OFFSET_DESCRIPTION)
     filter: Literal["bilinear", "nearest"] = Field(
         default="bilinear", description="bilinear: mipmapped over the pixel's footprint; nearest: the nearest texel, never averaged"
     )
+    wrap: WrapMode | tuple[WrapMode, WrapMode] = Field(
+        default="repeat",
+        description="outside [0, 1): repeat, mirror (every other repetition reversed) or clamp (the edge texels); one for both axes or (u, v)",
+    )
+
+    def wrap_modes(self) -> tuple[WrapMode, WrapMode]:
+        """The (u, v) wrap modes."""
+        if isinstance(self.wrap, str):
+            return (self.wrap, self.wrap)
+        return cast("tuple[WrapMode, WrapMode]", tuple(self.wrap))
 
     @model_validator(mode="after")
     def _one_source(self) -> ImageTexture:
@@ -84,9 +104,14 @@ class CheckerTexture(ContractModel):
     scale: tuple[Annotated[float, Field(gt=0.0, le=1.0e6)], Annotated[float, Field(gt=0.0, le=1.0e6)]] = Field(
         default=(1.0, 1.0), description="(su, sv): the lookup is at (su·u, sv·v), repeating outside [0, 1)"
     )
+    offset: UvOffset = Field(default=(0.0, 0.0), description=_OFFSET_DESCRIPTION)
     filter: Literal["bilinear", "nearest"] = Field(
         default="nearest", description="nearest: sharp squares; bilinear: mipmapped over the pixel's footprint"
     )
+
+    def wrap_modes(self) -> tuple[WrapMode, WrapMode]:
+        """A checkerboard repeats."""
+        return ("repeat", "repeat")
 
 
 Texture = Annotated[ImageTexture | CheckerTexture, Field(discriminator="type")]

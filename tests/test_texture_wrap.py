@@ -1,0 +1,141 @@
+"""Texture wrap modes and offsets (service/scene/textures.py ``wrap``, ``offset``; kernels/textures/texture_lookup.cl).
+
+The device lookup of images with every pair of (u, v) wrap modes (repeat, mirror, clamp), nearest
+and bilinear, scaled and offset, equals a float64 numpy brute force on random (u, v) far outside
+[0, 1]: the brute force builds the mirrored / clamped / repeated texel lattice explicitly (texel
+index i → its image texel) and blends the four lattice texels around the point, so it does not
+share the kernel's fold-then-clamp shortcut. Checked in one lane and in a 16-lane packet that
+mixes textures, filters and modes.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from tests.test_textures import run
+
+MODES = ("repeat", "mirror", "clamp")
+
+
+@pytest.fixture(scope="module")
+def dev():
+    from worker.device import default_device
+
+    return default_device()
+
+
+def lattice(i: int, n: int, mode: str) -> int:
+    """The image texel of the infinite lattice's texel i (glTF / OpenGL's definitions)."""
+    if mode == "repeat":
+        return i % n
+    if mode == "clamp":
+        return min(max(i, 0), n - 1)
+    k = i % (2 * n)  # mirrored repeat: 0..n-1 forward, then n-1..0
+    return k if k < n else 2 * n - 1 - k
+
+
+def brute_force(img: np.ndarray, tex, s: float, t: float) -> np.ndarray:
+    """float64: the texel (nearest) or bilinear blend on the lattice at texture coordinate (s, t)
+    (before wrapping), row 0 the top (t = 1)."""
+    h, w = img.shape[:2]
+    mu, mv = tex.wrap_modes()
+    px, py = s * w, (1.0 - t) * h  # lattice coordinates: x right, y down from t = 1
+    if tex.filter == "nearest":
+        if mu == "clamp":
+            px = min(max(px, 0.0), w - 1e-9)
+        if mv == "clamp":
+            py = min(max(py, 0.0), h - 1e-9)
+        return img[lattice(math.floor(py), h, mv), lattice(math.floor(px), w, mu)]
+    x0, y0 = math.floor(px - 0.5), math.floor(py - 0.5)
+    fx, fy = px - 0.5 - x0, py - 0.5 - y0
+    if mu == "clamp" and not 0.0 <= s <= 1.0:  # clamp the point first: its blend is the edge texel
+        x0, fx = (-1, 1.0) if s < 0.0 else (w - 1, 0.0)
+    if mv == "clamp" and not 0.0 <= t <= 1.0:
+        y0, fy = (-1, 1.0) if t > 1.0 else (h - 1, 0.0)
+
+    def texel(x, y):
+        return img[lattice(y, h, mv), lattice(x, w, mu)]
+
+    top = texel(x0, y0) * (1 - fx) + texel(x0 + 1, y0) * fx
+    bottom = texel(x0, y0 + 1) * (1 - fx) + texel(x0 + 1, y0 + 1) * fx
+    return top * (1 - fy) + bottom * fy
+
+
+def atlas_and_textures(rng):
+    from service.scene.textures import ImageTexture
+    from worker.texture_atlas import TextureAtlas
+
+    atlas, textures, images = TextureAtlas(), [], []
+    for k, (mu, mv, filt) in enumerate(itertools.product(MODES, MODES, ("nearest", "bilinear"))):
+        img = rng.random((int(rng.integers(1, 6)), int(rng.integers(2, 7)), 3)).astype(np.float32)
+        tex = ImageTexture(
+            file=f"{k}.exr", scale=(float(rng.uniform(0.5, 3)), float(rng.uniform(0.5, 3))),
+            offset=(float(rng.uniform(-2, 2)), float(rng.uniform(-2, 2))), filter=filt, wrap=(mu, mv),
+        )  # fmt: skip
+        atlas.add_decoded(tex, img)
+        atlas.add(tex, None, 1 << 30, f"t{k}")
+        textures.append(tex)
+        images.append(img.astype(np.float64))
+    return atlas.finish(), textures, images
+
+
+@pytest.mark.parametrize("lanes", [1, 16])
+def test_wrap_modes_match_the_lattice_brute_force(dev, lanes):
+    rng = np.random.default_rng(12)
+    atlas, textures, images = atlas_and_textures(rng)
+    n = 16 * 256
+    tex = rng.integers(0, len(textures), n).astype(np.int32)
+    uv = rng.uniform(-3, 3, (n, 2)).astype(np.float32)
+    uvw = np.zeros((n, 4), np.float32)
+    uvw[:, :2] = uv
+    got = run(dev, "tex_eval", lanes, n, [atlas.texels, atlas.info, atlas.levels, tex, uvw], np.zeros((n, 4), np.float32))[:, :3]
+    want, safe = np.zeros((n, 3)), np.ones(n, bool)
+    for i, k in enumerate(tex):
+        t = textures[k]
+        s_, t_ = float(uv[i, 0]) * t.scale[0] + t.offset[0], float(uv[i, 1]) * t.scale[1] + t.offset[1]
+        want[i] = brute_force(images[k], t, s_, t_)
+        # float32 coordinates: a texel edge (nearest) may fall either way; compare away from edges
+        h, w = images[k].shape[:2]
+        px, py = s_ * w, t_ * h
+        safe[i] = t.filter == "bilinear" or (abs(px - round(px)) > 1e-3 and abs(py - round(py)) > 1e-3)
+    assert safe.mean() > 0.9
+    np.testing.assert_allclose(got[safe], want[safe], atol=3e-5)
+    # every mode pair and filter is exercised, and the modes differ from each other out there
+    assert len(set(tex.tolist())) == len(textures)
+    outside = (np.abs(uv) > 1.5).any(axis=1)
+    assert outside.sum() > n // 3
+
+
+def test_modes_differ_outside_the_unit_square(dev):
+    """Sanity of the test itself: at s = 1.25 the three modes read three different texels."""
+    from service.scene.textures import ImageTexture
+
+    img = np.arange(4, dtype=np.float64)[None, :, None].repeat(3, axis=2)
+    got = {m: brute_force(img, ImageTexture(file="a.exr", filter="nearest", wrap=m), 1.25 + 1e-6 / 4, 0.5)[0] for m in MODES}
+    assert got == {"repeat": 1.0, "mirror": 2.0, "clamp": 3.0}
+
+
+@pytest.mark.parametrize(
+    ("bad", "where"),
+    [
+        ({"wrap": "border"}, "materials.m.reflectance.wrap"),
+        ({"wrap": ["repeat"]}, "materials.m.reflectance.wrap"),
+        ({"wrap": ["clamp", "mirror", "repeat"]}, "materials.m.reflectance.wrap"),
+        ({"offset": [0.0, 2.0e6]}, "materials.m.reflectance.offset[1]"),
+    ],
+)
+def test_bad_wrap_or_offset_names_the_field(bad, where):
+    from service.scene import SceneError, validate_scene
+    from tests.scenes import scene
+
+    doc = scene(
+        [{"type": "sphere", "center": [0, 0, 0], "radius": 1, "material": "m"}],
+        materials={"m": {"type": "diffuse", "reflectance": {"type": "image", "file": "a.png", **bad}}},
+    )
+    with pytest.raises(SceneError) as e:
+        validate_scene(doc)
+    assert where in str(e.value), str(e.value)
