@@ -260,7 +260,7 @@ ROUGH = """<scene version="3.0.0">
 </scene>
 """
 
-# An orthographic sensor, the catmullrom filter, an EXR environment map turned by to_world and a normal map.
+# An orthographic sensor, the catmullrom filter and an EXR environment map turned by to_world.
 ORTHO_ENVMAP = """<scene version="3.0.0">
     <integrator type="path"><integer name="max_depth" value="6"/></integrator>
     <sensor type="orthographic">
@@ -275,16 +275,31 @@ ORTHO_ENVMAP = """<scene version="3.0.0">
     </shape>
     <shape type="sphere"><point name="center" x="-0.6" y="0.5" z="0"/><float name="radius" value="0.5"/>
         <bsdf type="diffuse"><rgb name="reflectance" value="0.8, 0.7, 0.3"/></bsdf></shape>
-    <shape type="rectangle">
-        <transform name="to_world"><scale value="0.5"/><rotate x="1" angle="-60"/><translate x="0.7" y="0.5" z="0.2"/></transform>
-        <bsdf type="normalmap">
-            <texture type="bitmap" name="normalmap"><string name="filename" value="textures/tilts.png"/><boolean name="raw" value="true"/>
-                <string name="filter_type" value="nearest"/></texture>
-            <bsdf type="diffuse"><rgb name="reflectance" value="0.7"/></bsdf>
-        </bsdf>
-    </shape>
+    <shape type="cube">
+        <transform name="to_world"><scale value="0.3"/><rotate y="1" angle="30"/><translate x="0.7" y="0.3" z="0.2"/></transform>
+        <bsdf type="diffuse"><rgb name="reflectance" value="0.3, 0.7, 0.4"/></bsdf></shape>
     <emitter type="envmap"><string name="filename" value="textures/sky.exr"/><float name="scale" value="1.5"/>
         <transform name="to_world"><rotate y="1" angle="40"/></transform></emitter>
+</scene>
+"""
+
+# A normal map (four quadrants tilted toward ±u, ±v) on a rectangle and an OBJ quad, lit by a point light.
+NORMALMAP = f"""<scene version="3.0.0">
+{SENSOR.format(fov=50, origin="0, 0, 4", target="0, 0, 0", rfilter="box")}
+    <bsdf type="normalmap" id="tilted">
+        <texture type="bitmap" name="normalmap"><string name="filename" value="textures/tilts.png"/><boolean name="raw" value="true"/>
+            <string name="filter_type" value="nearest"/></texture>
+        <bsdf type="diffuse"><rgb name="reflectance" value="0.7"/></bsdf>
+    </bsdf>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="0.9"/><translate x="-1.1"/></transform>
+        <ref id="tilted"/>
+    </shape>
+    <shape type="obj"><string name="filename" value="meshes/uvquad.obj"/>
+        <transform name="to_world"><scale value="0.9"/><translate x="1.1"/></transform>
+        <ref id="tilted"/>
+    </shape>
+    <emitter type="point"><point name="position" x="0.5" y="1" z="3"/><rgb name="intensity" value="10"/></emitter>
 </scene>
 """
 
@@ -360,6 +375,7 @@ def write_scenes() -> None:
     (FOLDER / "rough.xml").write_text(ROUGH)
     (FOLDER / "ortho_envmap.xml").write_text(ORTHO_ENVMAP)
     (FOLDER / "wrap.xml").write_text(wrap_xml())
+    (FOLDER / "normalmap.xml").write_text(NORMALMAP)
     (FOLDER / "textured.xml").write_text(TEXTURED)
     (FOLDER / "metals.xml").write_text(METALS)
     (FOLDER / "glass.xml").write_text(GLASS)

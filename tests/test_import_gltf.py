@@ -168,7 +168,7 @@ def test_materials_textures_transform_emission(tmp_path):
     b = quad_builder()
     d = b.doc([b.node(mesh=0)])
     d["images"] = [{"uri": "base.png"}]
-    d["samplers"] = [{"magFilter": 9728, "wrapS": 33071}]
+    d["samplers"] = [{"magFilter": 9728, "wrapS": 33071, "wrapT": 33648}]
     d["textures"] = [{"source": 0, "sampler": 0}]
     d["materials"] = [
         {
@@ -187,7 +187,7 @@ def test_materials_textures_transform_emission(tmp_path):
     result = _import(d, tmp_path)
     (shape,) = result.scene["shapes"]
     mat = result.scene["materials"]["paint"]
-    texture = {"type": "image", "file": "base.png", "colorspace": "srgb", "filter": "nearest"}
+    texture = {"type": "image", "file": "base.png", "colorspace": "srgb", "wrap": ["clamp", "mirror"], "filter": "nearest"}
     normal = dict(texture, colorspace="linear")  # a data texture: never sRGB-decoded
     assert mat == {
         "type": "gltf_pbr",
@@ -200,7 +200,7 @@ def test_materials_textures_transform_emission(tmp_path):
     assert shape["emission"] == [3.0, 3.0, 3.0]
     # glTF uv (0, 1) -> transform (0.5, 2) -> clfarm v-up (0.5, -1)
     assert shape["uvs"][0] == [0.5, -1.0]
-    assert any("wrapS" in w for w in result.warnings)
+    assert not any("wrap" in w for w in result.warnings)  # CLAMP_TO_EDGE, MIRRORED_REPEAT carried over exactly
     assert result.files["base.png"].source_uri == "base.png"
 
 

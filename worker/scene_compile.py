@@ -63,6 +63,7 @@ PRIM_FLAG_EMIT_TWO_SIDED, PRIM_FLAG_FLIPPED, PRIM_FLAG_TEXTURED = (
     scene_records.PRIM_FLAGS[f"PRIM_FLAG_{f}"] for f in ("EMIT_TWO_SIDED", "FLIPPED", "TEXTURED")
 )
 PRIM_FLAG_ELLIPSOID = scene_records.PRIM_FLAGS["PRIM_FLAG_ELLIPSOID"]
+PRIM_FLAG_VERTEX_COLOR = scene_records.PRIM_FLAGS["PRIM_FLAG_VERTEX_COLOR"]
 MAT_FLAG_TWO_SIDED = materials.FLAGS["MAT_FLAG_TWO_SIDED"]
 MAT_FLAG_F82 = materials.FLAGS["MAT_FLAG_F82"]
 MATERIAL_CODES = materials.MATERIAL_CODES
@@ -72,6 +73,7 @@ LIGHT_FLOAT4S = lights.LIGHT.size // 16
 ENVMAP_DTYPE = np.dtype(lights.ENVMAP.numpy_dtype())
 _UV, _UV_PER_WORLD = scene_records.TRI_UV.word("uv"), scene_records.TRI_UV.word("uv_per_world")
 _TANGENTS = scene_records.TRI_UV.word("tangents")
+_COLORS = scene_records.TRI_UV.word("colors")
 
 _BOX_QUADS = np.array(
     [
@@ -118,6 +120,8 @@ class CompiledScene:
     material_maps: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4), np.float32))
     tri_tangents: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 4), np.float32))
     tangent_rows: np.ndarray | None = None
+    # (n, 3, 4) float32: the vertices' colours of every triangle (zeros where a mesh has none), or (0, 3, 4)
+    tri_colors: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 4), np.float32))
     alpha_masks: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
 
     @property
@@ -127,10 +131,11 @@ class CompiledScene:
 
     @property
     def tri_normals_and_tangents(self) -> np.ndarray:
-        """tri_normals, then the vertex tangents' rows (TRI_UV.tangents indexes them)."""
-        if not len(self.tri_tangents):
+        """tri_normals, then the vertex tangents' rows (TRI_UV.tangents indexes them), then the
+        vertex colours' (TRI_UV.colors)."""
+        if not len(self.tri_tangents) and not len(self.tri_colors):
             return self.tri_normals
-        return np.concatenate([self.tri_normals, self.tri_tangents]).astype(np.float32)
+        return np.concatenate([self.tri_normals, self.tri_tangents, self.tri_colors]).astype(np.float32)
 
     # the spheres that are ellipsoids (a non-uniform transform) and their maps x = c + A u:
     # GeometryBuffers.build's `ellipsoids` (worker/bvh/ellipsoids.py)
@@ -158,6 +163,10 @@ class CompiledScene:
                 rec[:, _UV_PER_WORLD] = np.where(area > 0, np.sqrt(uv_area / area), 0.0)
         rows = self.tangent_rows if self.tangent_rows is not None else np.full(len(rec), -1, np.int32)
         rec[:, _TANGENTS] = np.asarray(rows, np.int32).view(np.float32)
+        colors = np.full(len(rec), -1, np.int32)
+        if len(self.tri_colors):  # their rows follow the normals' and the tangents'
+            colors = (3 * (len(rec) + len(self.tri_tangents)) + 3 * np.arange(len(rec))).astype(np.int32)
+        rec[:, _COLORS] = colors.view(np.float32)
         return rec
 
 
@@ -424,6 +433,7 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
 
     tri_chunks, nrm_chunks, uv_chunks, info_chunks, owner_chunks = [], [], [], [], []
     tan_chunks: list[np.ndarray | None] = []  # per triangle shape: its vertex tangents, where its material needs them
+    col_chunks: list[np.ndarray | None] = []  # per triangle shape: its vertex colours (a mesh's `colors`), or None
     pair_chunks: list[np.ndarray] = []  # candidate parallelograms: each quad's two triangles
     n_tris = 0
     spheres: list[tuple[float, ...]] = []
@@ -464,6 +474,9 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
         if isinstance(shape, Mesh) and shape.tangents is not None and not needs_tessellation(shape):
             faces = np.asarray(shape.indices, np.int64)
             given_tangents = transform_tangents(matrix, np.asarray(shape.tangents, np.float64)[faces].reshape(-1, 4)).reshape(-1, 3, 4)
+        colors = None
+        if isinstance(shape, Mesh) and shape.colors is not None:  # the contract admits them with indices only
+            colors = np.asarray(shape.colors, np.float64)[np.asarray(shape.indices, np.int64)]
         world = transform_points(matrix, tris.reshape(-1, 3)).reshape(-1, 3, 3)
         normals = None
         if nrms is not None:
@@ -475,6 +488,8 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
             uvs = uvs[:, [0, 2, 1]]
             if given_tangents is not None:
                 given_tangents = given_tangents[:, [0, 2, 1]]
+            if colors is not None:
+                colors = colors[:, [0, 2, 1]]
             if normals is not None:
                 normals = normals[:, [0, 2, 1]]
         if shape.flip_normals and normals is not None:
@@ -496,8 +511,9 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
         tan_chunks.append(tangents)
         nrm_chunks.append(nrm4)
         uv_chunks.append(uvs.astype(np.float32))
+        col_chunks.append(colors)
         info = np.empty((len(world), 4), np.int32)
-        info[:] = (mat, -1, emission, flags)
+        info[:] = (mat, -1, emission, flags | (PRIM_FLAG_VERTEX_COLOR if colors is not None else 0))
         info_chunks.append(info)
         owner_chunks.append(np.full(len(world), si, np.int32))
 
@@ -541,8 +557,13 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
         needed = np.concatenate([np.full(len(c), t is not None) for t, c in zip(tan_chunks, tri_chunks, strict=True)])
         # rows of tri_normals_and_tangents: the tangents follow the 3 normals per triangle
         tangent_rows = np.where(needed, 3 * len(triangles) + 3 * np.arange(len(triangles)), -1).astype(np.int32)
+    tri_colors = np.zeros((0, 3, 4), np.float32)
+    if any(c is not None for c in col_chunks):
+        tri_colors = np.zeros((len(triangles), 3, 4), np.float32)
+        tri_colors[:, :, :3] = np.concatenate([c if c is not None else np.zeros((len(t), 3, 3)) for c, t in zip(col_chunks, tri_chunks, strict=True)])
     light_table = alias_table(lights[:, 0, 3] if len(lights) and total > 0.0 else np.zeros(len(lights)))
     return CompiledScene(
+        tri_colors=tri_colors,
         triangles=triangles,
         tri_normals=tri_normals,
         tri_info=tri_info,

@@ -3,9 +3,11 @@
 `PRIM_INFO` (int4 per triangle and per sphere): material index, light index
 or -1, emission index or -1, `PRIM_FLAGS` bits. `SPHERE`: centre and radius.
 `TRI_UV`: the vertices' (u, v), then the (u, v) units per world unit,
-sqrt(uv area / area) (0 for a degenerate triangle), and the row in tri_normals
+sqrt(uv area / area) (0 for a degenerate triangle), the row in tri_normals
 of the triangle's three vertex tangents (xyz, w the bitangent's sign; int bits, -1:
-none; scenes with surface maps only), read only on primitives flagged textured.
+none; scenes with surface maps only), read only on primitives flagged textured, and
+the row in tri_normals of its three vertex colours (linear RGB, w 0; int bits, -1:
+none), read only on triangles flagged PRIM_FLAG_VERTEX_COLOR.
 """
 
 from __future__ import annotations
@@ -13,13 +15,18 @@ from __future__ import annotations
 from .records import Constants, packed
 
 PRIM_FLAGS = Constants(
-    {"PRIM_FLAG_EMIT_TWO_SIDED": 1, "PRIM_FLAG_FLIPPED": 2, "PRIM_FLAG_TEXTURED": 4, "PRIM_FLAG_ELLIPSOID": 8},
+    {"PRIM_FLAG_EMIT_TWO_SIDED": 1, "PRIM_FLAG_FLIPPED": 2, "PRIM_FLAG_TEXTURED": 4, "PRIM_FLAG_ELLIPSOID": 8, "PRIM_FLAG_VERTEX_COLOR": 16},
     "primitive flags: emission two-sided, normals flipped (spheres), textured material (the hit computes its (u, v)), "
-    "an ellipsoid (a sphere record whose hit (u, v) is its world normal, octahedral)",
+    "an ellipsoid (a sphere record whose hit (u, v) is its world normal, octahedral), vertex colours (a mesh's "
+    "`colors`: the hit interpolates them and they multiply the base colour)",
 )
 
 PRIM_INFO = packed("PrimInfo", "PRIM_INFO", [("material", "int", 1), ("light", "int", 1), ("emission", "int", 1), ("flags", "int", 1)])
 SPHERE = packed("SphereRecord", "SPHERE_REC", [("center", "float", 3), ("radius", "float", 1)])
-TRI_UV = packed("TriUvRecord", "TRI_UV", [("uv", "float", 6, "(u, v) of p0 p1 p2"), ("uv_per_world", "float", 1), ("tangents", "int", 1)])
+TRI_UV = packed(
+    "TriUvRecord",
+    "TRI_UV",
+    [("uv", "float", 6, "(u, v) of p0 p1 p2"), ("uv_per_world", "float", 1), ("tangents", "int", 1), ("colors", "int", 1)],
+)
 
 FAMILY = (PRIM_FLAGS, PRIM_INFO, SPHERE, TRI_UV)

@@ -18,7 +18,9 @@
 //   tri_ng      float4 per triangle: unit geometric normal, w = 1 where shading normals exist
 //   tri_uvs     float x8 per triangle: texture coordinates (u, v) of p0 p1 p2, then the
 //               (u, v) units per world unit, sqrt(uv area / area), and the tangents' first
-//               row in tri_normals (int bits, -1: none) (read only on primitives flagged textured)
+//               row in tri_normals (int bits, -1: none) (read only on primitives flagged textured),
+//               and the vertex colours' first row in tri_normals (int bits; read only on
+//               triangles flagged vertex-coloured)
 //   materials   the material records, then the maps records of the materials with maps
 //   texels, tex_info, tex_levels: the textures (textures/texture_lookup.cl)
 //   envmap      the environment image: header, radiance, sampling arrays (lights/envmap.cl)
@@ -27,7 +29,8 @@
 //               scenes with at most LANE_TABLE_W lights (materials): a packet reads a
 //               field for all its lanes with one register permute, not a gather
 // flags: bit 0 emission two-sided, bit 1 normals flipped (spheres), bit 2 textured
-// material (the hit computes its (u, v))
+// material (the hit computes its (u, v)), bit 4 vertex colours (a mesh's `colors`: the hit
+// interpolates them; they multiply the base colour, material_apply_texture)
 //
 // Lane-generic (core/lanes.cl): a Surface holds one hit or a packet's.
 #ifndef SCENE_SCENE_DATA_CL
@@ -108,6 +111,7 @@ typedef struct {
     li flags;
     lv2 uv;       // texture coordinates: set where flags has PRIM_FLAG_TEXTURED, else 0
     lf uvd;       // (u, v) units per world unit around p (the same lanes)
+    lv3 color;    // the interpolated vertex colour where flags has PRIM_FLAG_VERTEX_COLOR, else 1
 } Surface;
 
 // The surface of a hit at distance t along o + t d: prim >= 0 a triangle (u, v
@@ -186,6 +190,17 @@ inline Surface surface_at_hit(const SceneData* sd, lv3 o, lv3 d, lf t, lf u, lf 
         s.uv = v2(textured ? (sph ? suv.x : tu) : LF(0.0f), textured ? (sph ? suv.y : tv) : LF(0.0f));
         s.uvd = textured ? (sph ? sph_uvd : tri_uvd) : LF(0.0f);
     }
+    s.color = v3_splat(LF(1.0f));
+    const li colored = (info.w & PRIM_FLAG_VERTEX_COLOR) != 0;  // triangles only
+    if (lany(colored)) {
+        // the barycentric blend of the vertices' colours (tri_normals rows named by TRI_UV.colors)
+        const li row = lf_as_li(gather_f(sd->tri_uvs, (colored ? prim : LI(0)) * TRI_UV_WORDS + TRI_UV_COLORS));
+        const li r = colored ? row : LI(0);
+        const lf b0 = 1.0f - u - v;
+        const lv3 c = v3_add(v3_add(v3_scale(gather_f3(sd->tri_normals, r), b0), v3_scale(gather_f3(sd->tri_normals, r + 1), u)),
+                             v3_scale(gather_f3(sd->tri_normals, r + 2), v));
+        s.color = v3_sel(colored, c, s.color);
+    }
     return s;
 }
 
@@ -198,8 +213,10 @@ inline lf cone_footprint(lf width, lv3 d, lv3 ng) {
 
 // A material's textured reflectance at surface s, seen along d (unit) by a ray cone
 // `cone_width` wide there (0: the finest mip level): p1 holds the texture index + 1
-// (0: none); a Blinn-Phong kd texture is clamped to 1 - ks (c1; 0 for diffuse). Untextured
-// packets pay one test.
+// (0: none); a Blinn-Phong kd texture is clamped to 1 - ks (c1; 0 for diffuse). Then the
+// vertex colour multiplies the base colour c0 of diffuse, blinn_phong and gltf_pbr (glTF:
+// baseColorFactor x baseColorTexture x COLOR_0; the texture's factor, surface_maps.cl, also
+// multiplies c0, so the order does not matter). Plain packets pay two tests.
 inline void material_apply_texture(const SceneData* sd, Material* m, const Surface* s, lf cone_width, lv3 d) {
     const li tex = lf_to_li(m->p1) - 1;
     const li has = (tex >= 0) & (m->type < MAT_ROUGH_CONDUCTOR);  // the microfacet types' p1 is a parameter
@@ -209,6 +226,9 @@ inline void material_apply_texture(const SceneData* sd, Material* m, const Surfa
         c = v3(lf_min(c.x, 1.0f - m->c1.x), lf_min(c.y, 1.0f - m->c1.y), lf_min(c.z, 1.0f - m->c1.z));
         m->c0 = v3_sel(has, c, m->c0);
     }
+    const li colored = ((s->flags & PRIM_FLAG_VERTEX_COLOR) != 0) &
+                       ((m->type == MAT_DIFFUSE) | (m->type == MAT_BLINN_PHONG) | (m->type == MAT_GLTF_PBR));
+    if (lany(colored)) m->c0 = v3_sel(colored, v3_mul(m->c0, s->color), m->c0);
 }
 
 // The material of index `index` (per lane): from the lane tables where the scene has few.

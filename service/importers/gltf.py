@@ -16,8 +16,9 @@ works on the parsed JSON document. In order:
    positions, normals (the inverse transpose), TEXCOORD_0 (v flipped to
    clfarm's v-up convention, the material's KHR_texture_transform baked in);
    triangle strips and fans triangulated; a node whose matrix mirrors (negative determinant) has its winding reversed, as glTF says.
-   Points and lines are skipped with a warning; COLOR_0 (clfarm has no
-   per-vertex colour) is dropped; TANGENT becomes the mesh's ``tangents`` where
+   Points and lines are skipped with a warning; COLOR_0 (RGB or RGBA, float or
+   normalized unsigned byte / short) becomes the mesh's ``colors``, which multiply
+   the base colour as glTF says (its alpha is not used); TANGENT becomes the mesh's ``tangents`` where
    the material has a normal map (glTF's layout is clfarm's). A node that an
    animation moves keeps its vertices in object space, placed by its rest world matrix as the
    shape's ``transform`` (`gltf_animation` makes the track).
@@ -70,7 +71,8 @@ UNORM = (5126, 5121, 5123)
 INDEX = (5121, 5123, 5125)
 MODES = {0: "points", 1: "lines", 2: "line loop", 3: "line strip", 4: "triangles", 5: "triangle strip", 6: "triangle fan"}
 IMAGE_TYPES = {"image/png": "png", "image/jpeg": "jpg"}
-WRAP = {10497: "REPEAT", 33071: "CLAMP_TO_EDGE", 33648: "MIRRORED_REPEAT"}
+WRAP = {10497: "repeat", 33071: "clamp", 33648: "mirror"}
+"""glTF's sampler wrap modes (REPEAT, CLAMP_TO_EDGE, MIRRORED_REPEAT) → clfarm's texture ``wrap``."""
 
 
 # -- parsing -----------------------------------------------------------------------------
@@ -295,14 +297,13 @@ class _GltfImport:
                     layouts["TANGENT"] = accessor_layout(
                         self.doc, attrs["TANGENT"], f"{where}.attributes.TANGENT", ("VEC4",), FLOAT, nv_max
                     )
+                if "COLOR_0" in attrs:  # RGB or RGBA: float, or normalized unsigned byte / short
+                    layouts["COLOR_0"] = accessor_layout(
+                        self.doc, attrs["COLOR_0"], f"{where}.attributes.COLOR_0", ("VEC3", "VEC4"), UNORM, nv_max
+                    )
                 for name, lay in layouts.items():
                     if lay.count != nv:
                         raise ImportRefused(f"{where}.attributes.{name}: {lay.count} elements, but POSITION has {nv}")
-                if "COLOR_0" in attrs:
-                    self.warnings.append(
-                        f"{where}.attributes.COLOR_0: vertex colours dropped (clfarm's meshes carry no per-vertex colour; "
-                        "the material's base colour alone is rendered)"
-                    )
                 if prim.get("indices") is not None:
                     layouts["indices"] = accessor_layout(
                         self.doc, prim["indices"], f"{where}.indices", ("SCALAR",), INDEX, 3 * limits.max_triangles
@@ -376,6 +377,8 @@ class _GltfImport:
                 shape["emission_two_sided"] = True
             if mapped.emission_texture is not None:
                 shape["emission_texture"] = mapped.emission_texture
+        if "COLOR_0" in layouts:
+            self._vertex_colors(shape, layouts["COLOR_0"], mapped.material, where, label)
         if "TEXCOORD_0" in layouts:
             uv = decode_accessor(layouts["TEXCOORD_0"], self.buffers)
             uv = texture_transform(uv, transform)
@@ -384,6 +387,20 @@ class _GltfImport:
             if "TANGENT" in layouts and _has_normal_map(mapped.material):
                 shape["tangents"] = self._tangents(layouts["TANGENT"], world, moving, flip)
         return shape
+
+    def _vertex_colors(self, shape: dict, layout: Layout, material: dict, where: str, label: str) -> None:
+        """COLOR_0 as the mesh's ``colors``: glTF's base colour is baseColorFactor × baseColorTexture ×
+        COLOR_0, and clfarm multiplies a vertex-coloured mesh's base colour by the interpolated colour."""
+        rgba = decode_accessor(layout, self.buffers)
+        if not np.all(np.isfinite(rgba)):
+            raise ImportRefused(f"{where}.attributes.COLOR_0: must be finite numbers")
+        surface = material.get("bsdf", material) if material.get("type") == "two_sided" else material
+        if surface.get("type") != "gltf_pbr":  # a transmissive material became a dielectric
+            self.warnings.append(f"{where}.attributes.COLOR_0: vertex colours dropped on {label} ({surface.get('type')} takes none)")
+            return
+        if rgba.shape[1] == 4 and np.any(rgba[:, 3] < 1.0) and "opacity" in surface:
+            self.warnings.append(f"{where}.attributes.COLOR_0: its alpha dropped (the mask reads the texture's alpha alone)")
+        shape["colors"] = np.clip(rgba[:, :3], 0.0, 1.0).tolist()
 
     def _tangents(self, layout: Layout, world: np.ndarray, moving: bool, flip: bool) -> list:
         """glTF's TANGENT for clfarm's ``tangents``, unchanged in object space.
@@ -416,12 +433,16 @@ class _GltfImport:
         out: dict = {"type": "image", "file": file, "colorspace": "srgb" if colour else "linear"}
         if tex.get("sampler") is not None:
             sampler = element(self.doc, "samplers", tex["sampler"], f"textures[{tex_index}].sampler")
+            # glTF's v runs down the image, clfarm's up (v' = 1 − v); each mode is symmetric about
+            # v = 1/2 (clamp to [0, 1], mirror with period 2), so the mode carries over unchanged.
+            modes = []
             for axis in ("wrapS", "wrapT"):
                 mode = sampler.get(axis, 10497)
-                if mode != 10497:
-                    self.warnings.append(
-                        f"samplers[{tex['sampler']}].{axis}: {WRAP.get(mode, mode)} rendered as REPEAT (clfarm's textures repeat)"
-                    )
+                if mode not in WRAP:
+                    raise ImportRefused(f"samplers[{tex['sampler']}].{axis}: {mode!r} is not a wrap mode (10497, 33071, 33648)")
+                modes.append(WRAP[mode])
+            if modes != ["repeat", "repeat"]:
+                out["wrap"] = modes[0] if modes[0] == modes[1] else modes
             if sampler.get("magFilter") == 9728:
                 out["filter"] = "nearest"
         return out

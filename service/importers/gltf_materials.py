@@ -210,5 +210,8 @@ def _alpha(mat: dict, label: str, surface: dict, base_tex: dict | None, base_alp
     if base_alpha < cutoff:  # the texture's alpha would have to exceed 1: cut out everywhere
         surface["opacity"] = dict(CUT_OUT)
         return
-    surface["opacity"] = dict(base_tex, colorspace="linear")  # an alpha channel is never sRGB-encoded
+    opacity = dict(base_tex, colorspace="linear")  # an alpha channel is never sRGB-encoded
+    if opacity.pop("wrap", "repeat") != "repeat":
+        warn(f"{label}.alphaMode MASK: the mask repeats outside [0, 1] (clfarm's alpha masks take no sampler wrap mode)")
+    surface["opacity"] = opacity
     surface["alpha_cutoff"] = cutoff / base_alpha

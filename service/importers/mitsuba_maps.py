@@ -156,6 +156,8 @@ def mask(obj: Obj, m: dict, ctx, texture, number) -> dict:
             target["opacity"] = dict(CUT_OUT)
         return m
     out = texture(tex, ctx)
+    if out.pop("wrap", "repeat") != "repeat" or out.pop("offset", None) is not None:
+        ctx.warn(tex, "the mask repeats outside [0, 1] and ignores to_uv's translation (clfarm's alpha masks take a scale only)")
     if out["type"] == "image":
         out["colorspace"] = "linear"
     else:

@@ -143,14 +143,19 @@ def reflectance(obj: Obj, name: str, default: float, ctx: Context):
 
 
 # -- textures --------------------------------------------------------------------------------
-def _uv_scale(obj: Obj, ctx: Context) -> list[float]:
+MITSUBA_WRAP = {"repeat": "repeat", "mirror": "mirror", "clamp": "clamp"}
+"""Mitsuba's bitmap ``wrap_mode`` → clfarm's texture ``wrap`` (the same three lattices)."""
+
+
+def _uv_transform(obj: Obj, ctx: Context) -> tuple[list[float], list[float]]:
+    """to_uv's (scale, translation) in (u, v): Mitsuba looks up at (su·u + tu, sv·v + tv)."""
     m = obj.get("to_uv", None, ("transform",))
     if m is None:
-        return [1.0, 1.0]
+        return [1.0, 1.0], [0.0, 0.0]
     m = np.asarray(m)
-    if abs(m[0, 1]) > 1e-9 or abs(m[1, 0]) > 1e-9 or abs(m[0, 3]) > 1e-9 or abs(m[1, 3]) > 1e-9 or m[0, 0] <= 0 or m[1, 1] <= 0:
-        ctx.warn(obj, "to_uv: only a positive scale is supported; the rest of the transform dropped")
-    return [float(max(abs(m[0, 0]), 1e-6)), float(max(abs(m[1, 1]), 1e-6))]
+    if abs(m[0, 1]) > 1e-9 or abs(m[1, 0]) > 1e-9 or m[0, 0] <= 0 or m[1, 1] <= 0:
+        ctx.warn(obj, "to_uv: only a positive scale and a translation are supported; the rotation or flip dropped")
+    return [float(max(abs(m[0, 0]), 1e-6)), float(max(abs(m[1, 1]), 1e-6))], [float(m[0, 3]), float(m[1, 3])]
 
 
 def texture(obj: Obj, ctx: Context) -> dict:
@@ -158,16 +163,29 @@ def texture(obj: Obj, ctx: Context) -> dict:
         uri = obj.get("filename", None, ("string",))
         if uri is None:
             raise ImportRefused(f"{obj.label()}: a bitmap needs filename")
-        out = {"type": "image", "file": ctx.add_file(uri, obj.label()), "scale": _uv_scale(obj, ctx)}
+        scale, (tu, tv) = _uv_transform(obj, ctx)
+        # Mitsuba puts image row 0 at v = 0, clfarm at v = 1; the shapes that carry a bitmap here
+        # (a rectangle as a mesh, an OBJ) hold v' = 1 − v. clfarm then reads row 1 − W(sv·v' + ov) where
+        # Mitsuba reads W(sv·v + tv); with ov = 1 − sv − tv that is 1 − W(1 − x) = W(x) for every wrap mode.
+        out = {"type": "image", "file": ctx.add_file(uri, obj.label()), "scale": scale}
+        if (tu, tv) != (0.0, 0.0) or scale[1] != 1.0:
+            out["offset"] = [tu, 1.0 - scale[1] - tv]
         out["colorspace"] = "linear" if obj.get("raw", False, ("boolean",)) else "auto"
         out["filter"] = "nearest" if obj.get("filter_type", "bilinear", ("string",)) == "nearest" else "bilinear"
-        if obj.get("wrap_mode", "repeat", ("string",)) != "repeat":
-            ctx.warn(obj, f"wrap_mode {obj.get('wrap_mode')} rendered as repeat")
+        mode = obj.get("wrap_mode", "repeat", ("string",))
+        if mode not in MITSUBA_WRAP:
+            raise ImportRefused(f"{obj.label()}: wrap_mode '{mode}' is not one of repeat, mirror, clamp")
+        if mode != "repeat":
+            out["wrap"] = MITSUBA_WRAP[mode]
         return out
     if obj.type == "checkerboard":
         color0 = [min(max(v, 0.0), 1.0) for v in rgb(obj, "color0", 0.4, ctx)]
         color1 = [min(max(v, 0.0), 1.0) for v in rgb(obj, "color1", 0.2, ctx)]
-        return {"type": "checkerboard", "color0": color0, "color1": color1, "checks": [2, 2], "scale": _uv_scale(obj, ctx)}
+        scale, offset = _uv_transform(obj, ctx)
+        out = {"type": "checkerboard", "color0": color0, "color1": color1, "checks": [2, 2], "scale": scale}
+        if offset != [0.0, 0.0]:
+            out["offset"] = offset  # a checkerboard keeps the shape's own (u, v): no turn
+        return out
     raise ImportRefused(f"{obj.label()}: the texture plugin '{obj.type}' is not supported (bitmap, checkerboard)")
 
 

@@ -50,6 +50,8 @@ from .textures import Texture
 from .transforms import Transform, compose, transform_points
 from .types import ContractModel, Emission, Sha256, Vec3, external_format
 
+UnitFloat = Annotated[float, Field(ge=0.0, le=1.0)]
+
 
 class ShapeBase(ContractModel):
     material: Annotated[
@@ -96,6 +98,11 @@ class Mesh(ShapeBase):
         default=None,
         description="per-vertex tangents (x, y, z, w) for normal maps, object space: xyz along +u, the bitangent "
         "w cross(normal, tangent) along +v (glTF's TANGENT); none: computed at load (MikkTSpace convention)",
+    )
+    colors: list[tuple[UnitFloat, UnitFloat, UnitFloat]] | None = Field(
+        default=None,
+        description="per-vertex linear-RGB colours in [0, 1] (glTF's COLOR_0), interpolated over each triangle: they multiply "
+        "the material's base colour (diffuse `reflectance`, blinn_phong `kd`, gltf_pbr `base_color`, textures included)",
     )
     file: str | None = Field(default=None, max_length=4096, description="OBJ or PLY path, relative to the scene file")
     asset: Sha256 | None = Field(default=None, description="sha256 of an uploaded OBJ or PLY asset")
@@ -149,6 +156,11 @@ class Mesh(ShapeBase):
                     raise ValueError("uvs: must have one entry per vertex")
                 if not np.all(np.isfinite(np.asarray(self.uvs, np.float64))):
                     raise ValueError("uvs: must be finite numbers")
+            if self.colors is not None:
+                if len(self.colors) != len(self.vertices):
+                    raise ValueError("colors: must have one entry per vertex")
+                if self.quads is not None or self.subdivide:
+                    raise ValueError("colors: with triangles (indices) only, not with quads or subdivide")
             if self.tangents is not None:
                 tangents = np.asarray(self.tangents, np.float64)
                 if len(tangents) != len(self.vertices):
@@ -157,8 +169,8 @@ class Mesh(ShapeBase):
                     raise ValueError("tangents: must be finite numbers")
                 if self.subdivide:
                     raise ValueError("tangents: not with subdivide (the subdivided surface's tangents are computed)")
-        elif self.indices is not None or self.normals is not None or self.uvs is not None or self.tangents is not None:
-            raise ValueError("indices, normals, uvs and tangents go with inline vertices only")
+        elif any(x is not None for x in (self.indices, self.normals, self.uvs, self.tangents, self.colors)):
+            raise ValueError("indices, normals, uvs, tangents and colors go with inline vertices only")
         return self
 
     def _check_subdivision(self, max_triangles: int) -> None:

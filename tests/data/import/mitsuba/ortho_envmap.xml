@@ -12,14 +12,9 @@
     </shape>
     <shape type="sphere"><point name="center" x="-0.6" y="0.5" z="0"/><float name="radius" value="0.5"/>
         <bsdf type="diffuse"><rgb name="reflectance" value="0.8, 0.7, 0.3"/></bsdf></shape>
-    <shape type="rectangle">
-        <transform name="to_world"><scale value="0.5"/><rotate x="1" angle="-60"/><translate x="0.7" y="0.5" z="0.2"/></transform>
-        <bsdf type="normalmap">
-            <texture type="bitmap" name="normalmap"><string name="filename" value="textures/tilts.png"/><boolean name="raw" value="true"/>
-                <string name="filter_type" value="nearest"/></texture>
-            <bsdf type="diffuse"><rgb name="reflectance" value="0.7"/></bsdf>
-        </bsdf>
-    </shape>
+    <shape type="cube">
+        <transform name="to_world"><scale value="0.3"/><rotate y="1" angle="30"/><translate x="0.7" y="0.3" z="0.2"/></transform>
+        <bsdf type="diffuse"><rgb name="reflectance" value="0.3, 0.7, 0.4"/></bsdf></shape>
     <emitter type="envmap"><string name="filename" value="textures/sky.exr"/><float name="scale" value="1.5"/>
         <transform name="to_world"><rotate y="1" angle="40"/></transform></emitter>
 </scene>
