@@ -394,7 +394,7 @@ def test_gltf_texture_transforms_and_kept_warnings(tmp_path):
     # the metallic-roughness texture has no transform, the base colour's is baked: a warning names the former
     assert "metallicRoughnessTexture: KHR_texture_transform ((0.0, 0.0), 0.0, (1.0, 1.0)) differs" in w
     assert r.scene["shapes"][0]["uvs"][0] == [0.5, -1.0]  # glTF (0, 1) -> (0.5, 2) -> v-up (0.5, -1)
-    assert "COLOR_0: vertex colours dropped (clfarm's meshes carry no per-vertex colour" in w
+    assert "COLOR_0: vertex colours dropped on materials[0] (rough_dielectric takes none)" in w
     (mat,) = r.scene["materials"].values()
     assert mat["type"] == "rough_dielectric" and "normal_map" not in mat
     validate_scene(r.scene)

@@ -1,13 +1,19 @@
 """Mitsuba XML scenes rendered by clfarm after import agree with Mitsuba 3's own renders of the same XML.
 
 tests/data/import/mitsuba/NAME.exr is Mitsuba 3.9.1's render (scalar_rgb, 1024 spp) of
-NAME.xml beside it, made by ``python -m bench.mitsuba_import_references``: the plugins whose
-mapping is exact today (diffuse one- and two-sided, conductor presets / eta-k / the default
-mirror, dielectric, area / point / constant emitters, perspective with fov_axis x and smaller,
-rectangle / cube / sphere / obj / ply, box / tent / gaussian filters, bitmap on a rectangle
-and an OBJ, checkerboard with to_uv) and Mitsuba's own
-``cornell_box``. The references are stored, so nothing here needs Mitsuba. Ours must agree in
-every channel's mean (0.5 %) and block by block, as tests/test_cornell_reference.py asks.
+NAME.xml beside it, made by ``python -m bench.mitsuba_import_references``. Together the scenes
+hold every plugin docs/import.md calls supported: sensors perspective (cornell_box, metals,
+glass, textured, wrap, normalmap), thinlens (rough), orthographic (ortho_envmap); rfilters box,
+tent, gaussian, mitchell (rough), catmullrom (ortho_envmap); shapes rectangle, cube, sphere,
+obj, ply; BSDFs diffuse one- and two-sided, conductor (presets, eta/k, the default mirror),
+roughconductor, roughplastic, roughdielectric, thindielectric (rough), dielectric (glass),
+normalmap (normalmap: approximated, its warning expected); textures bitmap (textured; wrap:
+repeat / mirror / clamp under a to_uv scale and translation, nearest and bilinear) and
+checkerboard; emitters area, point, constant, spot and directional (rough), envmap
+(ortho_envmap); and Mitsuba's own ``cornell_box``. The references are stored, so nothing here
+needs Mitsuba. Ours must agree in every channel's mean (0.5 %) and block by block, as
+tests/test_cornell_reference.py asks; each scene renders at the fewest samples that keep its
+noise well inside those bounds (SCENES), so that the file stays fast.
 """
 
 from __future__ import annotations
@@ -24,8 +30,17 @@ from worker.assets import AssetSource
 from worker.render import render_frame
 
 FOLDER = Path(__file__).parent / "data" / "import" / "mitsuba"
-SCENES = ["cornell_box", "metals", "glass", "textured"]
-SPP = 512
+# scene: (clfarm's samples per pixel, the warnings its approximated plugins give: a fragment each)
+SCENES = {
+    "cornell_box": (256, []),
+    "metals": (256, []),
+    "glass": (512, []),
+    "textured": (128, []),
+    "rough": (256, []),
+    "ortho_envmap": (128, []),
+    "wrap": (64, []),
+    "normalmap": (128, ["the tangent frame"]),
+}
 
 
 def _reference(name: str) -> np.ndarray:
@@ -35,17 +50,22 @@ def _reference(name: str) -> np.ndarray:
     return np.asarray(buf.get_pixels(oiio.FLOAT), np.float64)[..., :3]
 
 
-@pytest.fixture(scope="module", params=SCENES)
+@pytest.fixture(scope="module", params=list(SCENES))
 def ours_and_reference(request):
-    result, _ = import_path(FOLDER / f"{request.param}.xml", options=Options(spp=SPP))
+    spp, _ = SCENES[request.param]
+    result, _ = import_path(FOLDER / f"{request.param}.xml", options=Options(spp=spp))
     scene = validate_scene(result.scene)
     image, _ = render_frame(scene, AssetSource(base_dir=FOLDER))
     return request.param, image.rgba[..., :3].astype(np.float64), _reference(request.param), result.warnings
 
 
 def test_exact_plugins_import_without_warnings(ours_and_reference):
+    """Only the approximated plugins warn, each once."""
     name, _, _, warnings = ours_and_reference
-    assert warnings == [], f"{name}: {warnings}"
+    expected = SCENES[name][1]
+    assert len(warnings) == len(expected), f"{name}: {warnings}"
+    for fragment, warning in zip(expected, warnings, strict=True):
+        assert fragment in warning, f"{name}: {warning}"
 
 
 def test_channel_means_agree(ours_and_reference):

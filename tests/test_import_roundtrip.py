@@ -12,9 +12,12 @@ from test_cli import clean_env, clfarm
 
 
 def _write_gltf(folder) -> None:
-    """A .gltf with its buffer in a .bin file and a texture image beside it, a camera and a point light."""
+    """A .gltf with its buffer in a .bin file and a texture image beside it, vertex colours (COLOR_0,
+    normalized bytes), a camera and a point light."""
     b = quad_builder()
+    colours = b.accessor([[255, 60, 60, 255], [60, 255, 60, 255], [60, 60, 255, 255], [255, 255, 255, 255]], "VEC4", 5121, True)
     d = b.doc([], inline=False)
+    d["meshes"][0]["primitives"][0]["attributes"]["COLOR_0"] = colours
     (folder / "scene.bin").write_bytes(bytes(b.blob))
     (folder / "tex").mkdir()
     (folder / "tex" / "checks.png").write_bytes(png_bytes(4, 4, (30, 200, 90)))
@@ -51,6 +54,7 @@ def test_import_then_submit_equals_submitting_the_original(shared_farm, tmp_path
     scene_b = shared_farm.client.http.get(f"/v1/jobs/{jb}/scene").json()  # the farm's own import of the uploaded original
     material = scene_b["materials"]["material0"]
     texture = material.get("bsdf", material)["base_color_texture"]  # gltf_pbr (inside two_sided when doubleSided)
+    np.testing.assert_allclose(scene_b["shapes"][0]["colors"][0], [1.0, 60 / 255, 60 / 255])
     assert texture["asset"] == hashlib.sha256((src / "tex" / "checks.png").read_bytes()).hexdigest()
     for jid in (ja, jb):
         assert clfarm("fetch", jid, "-o", tmp_path / f"{jid}.exr", env=env).returncode == 0
