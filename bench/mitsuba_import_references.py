@@ -223,8 +223,8 @@ end_header
 
 
 
-# The rough BSDFs (GGX named: Mitsuba's default beckmann is rendered as GGX with a warning), a thin lens,
-# the mitchell filter and the spot and directional emitters.
+# The rough conductor and the thin dielectric (GGX named: Mitsuba's default beckmann is rendered as GGX with a
+# warning), a thin lens, the mitchell filter and the spot and directional emitters.
 ROUGH = """<scene version="3.0.0">
     <integrator type="path"><integer name="max_depth" value="8"/></integrator>
     <sensor type="thinlens">
@@ -242,12 +242,9 @@ ROUGH = """<scene version="3.0.0">
     <shape type="sphere"><point name="center" x="-1.2" y="0.5" z="0"/><float name="radius" value="0.5"/>
         <bsdf type="roughconductor"><string name="material" value="Cu"/><string name="distribution" value="ggx"/>
             <float name="alpha" value="0.2"/></bsdf></shape>
-    <shape type="sphere"><point name="center" x="0" y="0.5" z="0.3"/><float name="radius" value="0.5"/>
-        <bsdf type="roughplastic"><string name="distribution" value="ggx"/><float name="alpha" value="0.1"/>
-            <rgb name="diffuse_reflectance" value="0.1, 0.3, 0.7"/></bsdf></shape>
-    <shape type="sphere"><point name="center" x="1.2" y="0.5" z="0"/><float name="radius" value="0.5"/>
-        <bsdf type="roughdielectric"><string name="distribution" value="ggx"/><float name="alpha" value="0.15"/>
-            <float name="int_ior" value="1.5"/></bsdf></shape>
+    <shape type="sphere"><point name="center" x="0.2" y="0.5" z="0.1"/><float name="radius" value="0.5"/>
+        <bsdf type="roughconductor"><rgb name="eta" value="0.2, 0.9, 1.1"/><rgb name="k" value="3.9, 2.4, 2.1"/>
+            <string name="distribution" value="ggx"/><float name="alpha" value="0.35"/></bsdf></shape>
     <shape type="rectangle">
         <transform name="to_world"><scale x="0.5" y="0.4"/><rotate y="1" angle="20"/><translate x="0.6" y="0.4" z="1.4"/></transform>
         <bsdf type="thindielectric"/></shape>
@@ -257,6 +254,39 @@ ROUGH = """<scene version="3.0.0">
     </emitter>
     <emitter type="directional"><vector name="direction" x="-0.4" y="-1" z="-0.3"/><rgb name="irradiance" value="0.8, 0.85, 1"/></emitter>
     <emitter type="constant"><rgb name="radiance" value="0.1"/></emitter>
+</scene>
+"""
+
+# The approximated plugins, and roughdielectric: plastic (rough_plastic of alpha 1e-4), roughplastic
+# (clfarm's diffuse term takes the smooth coat's Fresnel transmittance), disk (a 64-triangle fan) and a
+# rough glass sphere, lit by an area light and a constant environment only (clfarm's path tracer does no
+# next-event estimation through a rough dielectric's transmission: a delta light's light through it is missing).
+APPROXIMATED = """<scene version="3.0.0">
+    <integrator type="path"><integer name="max_depth" value="8"/></integrator>
+    <sensor type="perspective">
+        <float name="fov" value="40"/>
+        <transform name="to_world"><lookat origin="0, 1.6, 4.5" target="0, 0.4, 0" up="0, 1, 0"/></transform>
+        <sampler type="independent"><integer name="sample_count" value="64"/></sampler>
+        <film type="hdrfilm"><integer name="width" value="48"/><integer name="height" value="32"/>
+            <rfilter type="box"/></film>
+    </sensor>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="4"/><rotate x="1" angle="-90"/></transform>
+        <bsdf type="diffuse"><rgb name="reflectance" value="0.6, 0.6, 0.55"/></bsdf>
+    </shape>
+    <shape type="sphere"><point name="center" x="-1.2" y="0.5" z="0"/><float name="radius" value="0.5"/>
+        <bsdf type="plastic"><rgb name="diffuse_reflectance" value="0.7, 0.2, 0.1"/></bsdf></shape>
+    <shape type="sphere"><point name="center" x="0" y="0.5" z="0.3"/><float name="radius" value="0.5"/>
+        <bsdf type="roughplastic"><string name="distribution" value="ggx"/><float name="alpha" value="0.1"/>
+            <rgb name="diffuse_reflectance" value="0.1, 0.3, 0.7"/></bsdf></shape>
+    <shape type="sphere"><point name="center" x="1.2" y="0.5" z="0"/><float name="radius" value="0.5"/>
+        <bsdf type="roughdielectric"><string name="distribution" value="ggx"/><float name="alpha" value="0.15"/>
+            <float name="int_ior" value="1.5"/></bsdf></shape>
+    <shape type="disk">
+        <transform name="to_world"><scale value="0.8"/><rotate x="1" angle="90"/><translate y="3"/></transform>
+        <emitter type="area"><rgb name="radiance" value="10, 9.5, 9"/></emitter>
+    </shape>
+    <emitter type="constant"><rgb name="radiance" value="0.15"/></emitter>
 </scene>
 """
 
@@ -376,6 +406,7 @@ def write_scenes() -> None:
     (FOLDER / "ortho_envmap.xml").write_text(ORTHO_ENVMAP)
     (FOLDER / "wrap.xml").write_text(wrap_xml())
     (FOLDER / "normalmap.xml").write_text(NORMALMAP)
+    (FOLDER / "approximated.xml").write_text(APPROXIMATED)
     (FOLDER / "textured.xml").write_text(TEXTURED)
     (FOLDER / "metals.xml").write_text(METALS)
     (FOLDER / "glass.xml").write_text(GLASS)

@@ -7,12 +7,15 @@ glass, textured, wrap, normalmap), thinlens (rough), orthographic (ortho_envmap)
 tent, gaussian, mitchell (rough), catmullrom (ortho_envmap); shapes rectangle, cube, sphere,
 obj, ply; BSDFs diffuse one- and two-sided, conductor (presets, eta/k, the default mirror),
 roughconductor, roughplastic, roughdielectric, thindielectric (rough), dielectric (glass),
-normalmap (normalmap: approximated, its warning expected); textures bitmap (textured; wrap:
+normalmap (normalmap: approximated, its warning expected); the approximated plastic,
+roughplastic and disk and the roughdielectric (approximated: bounds of their own, under an area
+light and an environment, see below); textures bitmap (textured; wrap:
 repeat / mirror / clamp under a to_uv scale and translation, nearest and bilinear) and
 checkerboard; emitters area, point, constant, spot and directional (rough), envmap
 (ortho_envmap); and Mitsuba's own ``cornell_box``. The references are stored, so nothing here
 needs Mitsuba. Ours must agree in every channel's mean (0.5 %) and block by block, as
-tests/test_cornell_reference.py asks; each scene renders at the fewest samples that keep its
+tests/test_cornell_reference.py asks (the approximated scene: within what its approximations
+measured, APPROXIMATED_BOUNDS); each scene renders at the fewest samples that keep its
 noise well inside those bounds (SCENES), so that the file stays fast.
 """
 
@@ -36,11 +39,20 @@ SCENES = {
     "metals": (256, []),
     "glass": (512, []),
     "textured": (128, []),
-    "rough": (256, []),
+    "rough": (768, []),
     "ortho_envmap": (128, []),
     "wrap": (64, []),
     "normalmap": (128, ["the tangent frame"]),
+    "approximated": (256, ["smooth coat rendered as a GGX coat", "smooth coat's Fresnel transmittance", "64-triangle fan"]),
 }
+# The approximated scene's bounds: what its approximations measured against Mitsuba (docs/import.md:
+# means 1.008 / 1.011 / 1.017, the rough plastic's diffuse base), with the noise of 256 spp on top.
+APPROXIMATED_BOUNDS = {"means_rtol": 0.025, "blocks_mean": 0.02, "blocks_max": 0.08}
+EXACT_BOUNDS = {"means_rtol": 5e-3, "blocks_mean": 0.005, "blocks_max": 0.04}
+
+
+def _bounds(name: str) -> dict:
+    return APPROXIMATED_BOUNDS if name == "approximated" else EXACT_BOUNDS
 
 
 def _reference(name: str) -> np.ndarray:
@@ -71,12 +83,12 @@ def test_exact_plugins_import_without_warnings(ours_and_reference):
 def test_channel_means_agree(ours_and_reference):
     name, ours, ref, _ = ours_and_reference
     assert ours.shape == ref.shape
-    np.testing.assert_allclose(ours.mean(axis=(0, 1)), ref.mean(axis=(0, 1)), rtol=5e-3, err_msg=name)
+    np.testing.assert_allclose(ours.mean(axis=(0, 1)), ref.mean(axis=(0, 1)), rtol=_bounds(name)["means_rtol"], err_msg=name)
 
 
 def test_16x16_block_errors_are_noise_sized(ours_and_reference):
     name, ours, ref, _ = ours_and_reference
     bo, br = blocks(ours, 16), blocks(ref, 16)
     rel = np.abs(bo - br) / (br + 0.05)
-    assert rel.mean() < 0.005, f"{name}: mean relative error of 16x16 blocks {rel.mean():.4f}"
-    assert rel.max() < 0.04, f"{name}: worst 16x16 block {rel.max():.4f}"
+    assert rel.mean() < _bounds(name)["blocks_mean"], f"{name}: mean relative error of 16x16 blocks {rel.mean():.4f}"
+    assert rel.max() < _bounds(name)["blocks_max"], f"{name}: worst 16x16 block {rel.max():.4f}"

@@ -377,6 +377,14 @@ def bsdf(obj: Obj, ctx: Context) -> dict:
     if t == "thindielectric":
         return _thin_dielectric(obj, ctx)
     if t in ("plastic", "roughplastic"):
+        if t == "roughplastic":
+            # kernels/bsdfs/rough_plastic.cl: measured 0.5-1.7 % brighter than Mitsuba 3.9.1 at alpha 0.1
+            # (tests/data/import/mitsuba/approximated.xml), the more the brighter the base
+            ctx.warn(
+                obj,
+                "the diffuse base is lit through the smooth coat's Fresnel transmittance, where Mitsuba integrates "
+                "the rough coat's (a little brighter in clfarm)",
+            )
         return _plastic(obj, ctx, smooth=t == "plastic")
     if t == "normalmap":
         return mitsuba_maps.normal_map(obj, bsdf(_nested(obj), ctx), ctx, texture)

@@ -15,12 +15,9 @@
     <shape type="sphere"><point name="center" x="-1.2" y="0.5" z="0"/><float name="radius" value="0.5"/>
         <bsdf type="roughconductor"><string name="material" value="Cu"/><string name="distribution" value="ggx"/>
             <float name="alpha" value="0.2"/></bsdf></shape>
-    <shape type="sphere"><point name="center" x="0" y="0.5" z="0.3"/><float name="radius" value="0.5"/>
-        <bsdf type="roughplastic"><string name="distribution" value="ggx"/><float name="alpha" value="0.1"/>
-            <rgb name="diffuse_reflectance" value="0.1, 0.3, 0.7"/></bsdf></shape>
-    <shape type="sphere"><point name="center" x="1.2" y="0.5" z="0"/><float name="radius" value="0.5"/>
-        <bsdf type="roughdielectric"><string name="distribution" value="ggx"/><float name="alpha" value="0.15"/>
-            <float name="int_ior" value="1.5"/></bsdf></shape>
+    <shape type="sphere"><point name="center" x="0.2" y="0.5" z="0.1"/><float name="radius" value="0.5"/>
+        <bsdf type="roughconductor"><rgb name="eta" value="0.2, 0.9, 1.1"/><rgb name="k" value="3.9, 2.4, 2.1"/>
+            <string name="distribution" value="ggx"/><float name="alpha" value="0.35"/></bsdf></shape>
     <shape type="rectangle">
         <transform name="to_world"><scale x="0.5" y="0.4"/><rotate y="1" angle="20"/><translate x="0.6" y="0.4" z="1.4"/></transform>
         <bsdf type="thindielectric"/></shape>
