@@ -4305,6 +4305,22 @@ components:
             type: number
           title: Scale
           type: array
+        offset:
+          default:
+          - 0.0
+          - 0.0
+          description: '(ou, ov): added to the scaled (u, v) before the lookup, (su·u + ou, sv·v + ov)'
+          maxItems: 2
+          minItems: 2
+          prefixItems:
+          - maximum: 1000000.0
+            minimum: -1000000.0
+            type: number
+          - maximum: 1000000.0
+            minimum: -1000000.0
+            type: number
+          title: Offset
+          type: array
         filter:
           default: nearest
           description: 'nearest: sharp squares; bilinear: mipmapped over the pixel''s footprint'
@@ -5379,6 +5395,22 @@ components:
             type: number
           title: Scale
           type: array
+        offset:
+          default:
+          - 0.0
+          - 0.0
+          description: '(ou, ov): added to the scaled (u, v) before the lookup, (su·u + ou, sv·v + ov)'
+          maxItems: 2
+          minItems: 2
+          prefixItems:
+          - maximum: 1000000.0
+            minimum: -1000000.0
+            type: number
+          - maximum: 1000000.0
+            minimum: -1000000.0
+            type: number
+          title: Offset
+          type: array
         filter:
           default: bilinear
           description: 'bilinear: mipmapped over the pixel''s footprint; nearest: the nearest texel, never averaged'
@@ -5387,6 +5419,31 @@ components:
           - nearest
           title: Filter
           type: string
+        wrap:
+          anyOf:
+          - enum:
+            - repeat
+            - mirror
+            - clamp
+            type: string
+          - maxItems: 2
+            minItems: 2
+            prefixItems:
+            - enum:
+              - repeat
+              - mirror
+              - clamp
+              type: string
+            - enum:
+              - repeat
+              - mirror
+              - clamp
+              type: string
+            type: array
+          default: repeat
+          description: 'outside [0, 1): repeat, mirror (every other repetition reversed) or clamp (the edge texels); one for
+            both axes, or (u, v)'
+          title: Wrap
       title: ImageTexture
       type: object
     Key:
@@ -5699,6 +5756,28 @@ components:
           description: 'per-vertex tangents (x, y, z, w) for normal maps, object space: xyz along +u, the bitangent w cross(normal,
             tangent) along +v (glTF''s TANGENT); none: computed at load (MikkTSpace convention)'
           title: Tangents
+        colors:
+          anyOf:
+          - items:
+              maxItems: 3
+              minItems: 3
+              prefixItems:
+              - maximum: 1.0
+                minimum: 0.0
+                type: number
+              - maximum: 1.0
+                minimum: 0.0
+                type: number
+              - maximum: 1.0
+                minimum: 0.0
+                type: number
+              type: array
+            type: array
+          - type: 'null'
+          default: null
+          description: 'per-vertex linear-RGB colours in [0, 1] (glTF''s COLOR_0), interpolated over each triangle: they multiply
+            the material''s base colour (diffuse `reflectance`, blinn_phong `kd`, gltf_pbr `base_color`, textures included)'
+          title: Colors
         file:
           anyOf:
           - maxLength: 4096

@@ -39,7 +39,7 @@ SCENES = {
     "metals": (256, []),
     "glass": (512, []),
     "textured": (128, []),
-    "rough": (768, []),
+    "rough": (1024, []),
     "ortho_envmap": (128, []),
     "wrap": (64, []),
     "normalmap": (128, ["the tangent frame"]),

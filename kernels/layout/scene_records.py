@@ -15,7 +15,13 @@ from __future__ import annotations
 from .records import Constants, packed
 
 PRIM_FLAGS = Constants(
-    {"PRIM_FLAG_EMIT_TWO_SIDED": 1, "PRIM_FLAG_FLIPPED": 2, "PRIM_FLAG_TEXTURED": 4, "PRIM_FLAG_ELLIPSOID": 8, "PRIM_FLAG_VERTEX_COLOR": 16},
+    {
+        "PRIM_FLAG_EMIT_TWO_SIDED": 1,
+        "PRIM_FLAG_FLIPPED": 2,
+        "PRIM_FLAG_TEXTURED": 4,
+        "PRIM_FLAG_ELLIPSOID": 8,
+        "PRIM_FLAG_VERTEX_COLOR": 16,
+    },
     "primitive flags: emission two-sided, normals flipped (spheres), textured material (the hit computes its (u, v)), "
     "an ellipsoid (a sphere record whose hit (u, v) is its world normal, octahedral), vertex colours (a mesh's "
     "`colors`: the hit interpolates them and they multiply the base colour)",

@@ -77,7 +77,8 @@ class ImageTexture(ContractModel):
     )
     wrap: WrapMode | tuple[WrapMode, WrapMode] = Field(
         default="repeat",
-        description="outside [0, 1): repeat, mirror (every other repetition reversed) or clamp (the edge texels); one for both axes or (u, v)",
+        description="outside [0, 1): repeat, mirror (every other repetition reversed) or clamp (the edge texels); "
+        "one for both axes, or (u, v)",
     )
 
     def wrap_modes(self) -> tuple[WrapMode, WrapMode]:

@@ -1,7 +1,7 @@
 <scene version="3.0.0">
     <integrator type="path"><integer name="max_depth" value="8"/></integrator>
     <sensor type="thinlens">
-        <float name="fov" value="40"/><float name="aperture_radius" value="0.04"/><float name="focus_distance" value="4.6"/>
+        <float name="fov" value="40"/><float name="aperture_radius" value="0.02"/><float name="focus_distance" value="4.6"/>
         <transform name="to_world"><lookat origin="0, 1.6, 4.5" target="0, 0.4, 0" up="0, 1, 0"/></transform>
         <sampler type="independent"><integer name="sample_count" value="64"/></sampler>
         <film type="hdrfilm"><integer name="width" value="48"/><integer name="height" value="32"/>
