@@ -139,3 +139,18 @@ def test_bad_wrap_or_offset_names_the_field(bad, where):
     with pytest.raises(SceneError) as e:
         validate_scene(doc)
     assert where in str(e.value), str(e.value)
+
+
+@pytest.mark.parametrize("extra", [{"wrap": "clamp"}, {"offset": [0.5, 0.0]}])
+def test_an_alpha_mask_refuses_wrap_and_offset(extra):
+    """The intersection core's alpha masks repeat and take no offset: said, not silently ignored."""
+    from service.scene import SceneError, validate_scene
+    from tests.scenes import scene
+
+    doc = scene(
+        [{"type": "rectangle", "material": "m"}],
+        materials={"m": {"type": "diffuse", "opacity": {"type": "image", "file": "a.png", **extra}}},
+    )
+    with pytest.raises(SceneError) as e:
+        validate_scene(doc)
+    assert "materials.m.opacity" in str(e.value) and "alpha mask repeats" in str(e.value), str(e.value)

@@ -7,6 +7,7 @@ material: F = 1), ``dielectric``, ``roughdielectric`` and ``thindielectric``
 (int_ior / ext_ior, names like ``bk7`` and ``air`` from Mitsuba's table),
 ``roughplastic`` (→ ``rough_plastic``), ``twosided`` (the flag, or the
 ``two_sided`` wrapper of rough_conductor / rough_plastic), textures ``bitmap``
+(``wrap_mode`` → ``wrap``; to_uv's scale and translation → ``scale``, ``offset``)
 and ``checkerboard`` (Mitsuba's checkerboard is 2×2 checks of the unit square),
 the filters ``box``, ``tent``, ``gaussian`` (radius 4σ), ``mitchell``,
 ``catmullrom`` (Mitchell B=0, C=0.5).

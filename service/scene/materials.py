@@ -117,6 +117,14 @@ class SurfaceMaps(ContractModel):
     )
     alpha_cutoff: float = Field(default=0.5, ge=0.0, le=1.0, description="with `opacity`: cut out below this (glTF alphaCutoff)")
 
+    @field_validator("opacity")
+    @classmethod
+    def _mask_repeats(cls, value):
+        # the intersection core's alpha masks (worker/alpha_masks.py) look up (su·u, sv·v), repeating
+        if value is not None and (value.wrap_modes() != ("repeat", "repeat") or tuple(value.offset) != (0.0, 0.0)):
+            raise ValueError("an alpha mask repeats and takes no offset: leave out wrap and offset")
+        return value
+
     def map_textures(self) -> dict[str, Texture]:
         """The textures of the maps the material has (MAP_FIELDS), by field name."""
         out: dict[str, Texture] = {}
