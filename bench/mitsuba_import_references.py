@@ -2,7 +2,8 @@
 
 ``python -m bench.mitsuba_import_references`` writes, for every scene in
 tests/data/import/mitsuba/*.xml, Mitsuba 3.9.1's render (variant scalar_rgb,
-the scene's own film, ``--spp`` samples, 1024 by default) as ``NAME.exr`` beside it;
+the scene's own film, ``--spp`` samples, 1024 by default; ``rough`` was made with
+``--only rough --spp 4096``, its glossy highlights being the noisiest) as ``NAME.exr`` beside it;
 tests/test_import_mitsuba_reference.py imports each XML, renders it with clfarm and
 compares. ``cornell_box.xml`` is ``mi.cornell_box()`` written out as XML by
 `dict_to_xml` (Mitsuba 3.9.1 has no XML writer of its own), at 64×64; the
