@@ -81,7 +81,9 @@ def test_mitsuba_rough_bsdfs_map_field_for_field(tmp_path):
         "type": "two_sided",
         "bsdf": {"type": "rough_conductor", "alpha": 0.1, "material": "Ag", "specular_reflectance": [1.0, 1.0, 1.0]},
     }
-    assert all("anisotropic" in x or "no sensor" in x for x in r.warnings)  # ggx given: exact, no other warning
+    # ggx given: exact, no other warning but the rough plastic's smooth-coat transmittance (approximated)
+    assert all("anisotropic" in x or "no sensor" in x or "smooth coat's Fresnel transmittance" in x for x in r.warnings)
+    assert any('id="plastic"' in x and "smooth coat's Fresnel transmittance" in x for x in r.warnings)
     assert any("anisotropic" in x and 'id="etak"' in x for x in r.warnings)
     validate_scene(r.scene)
 
@@ -394,7 +396,7 @@ def test_gltf_texture_transforms_and_kept_warnings(tmp_path):
     # the metallic-roughness texture has no transform, the base colour's is baked: a warning names the former
     assert "metallicRoughnessTexture: KHR_texture_transform ((0.0, 0.0), 0.0, (1.0, 1.0)) differs" in w
     assert r.scene["shapes"][0]["uvs"][0] == [0.5, -1.0]  # glTF (0, 1) -> (0.5, 2) -> v-up (0.5, -1)
-    assert "COLOR_0: vertex colours dropped (clfarm's meshes carry no per-vertex colour" in w
+    assert "COLOR_0: vertex colours dropped on materials[0] (rough_dielectric takes none)" in w
     (mat,) = r.scene["materials"].values()
     assert mat["type"] == "rough_dielectric" and "normal_map" not in mat
     validate_scene(r.scene)
