@@ -315,12 +315,14 @@ __kernel void path_trace(
             const VertexSamples u = sampler_vertex(&smp, depth);
             // 2. Next-event estimation (not for delta BSDFs: they cannot meet a sampled direction).
             const li nee = live & !material_is_delta(&m) & LMASK(PATH_NEE && sd.n_lights > 0);
+            // Rough glass is sampled by light on both of its sides (nee_sample).
+            const li through = m.type == MAT_ROUGH_DIELECTRIC;
             if (lany(nee)) {
                 LightSample ls;
                 lv3 wi_l, f, so, sdir;
                 lf stmax;
-                const li ok = nee & nee_sample(&sd, &m, s.p, ng, tt, tb, ns, wo_l, u.choose_light, u.light, &ls, &wi_l,
-                                               &f, &so, &sdir, &stmax);
+                const li ok = nee & nee_sample(&sd, &m, s.p, ng, tt, tb, ns, wo_l, through, u.choose_light, u.light,
+                                               &ls, &wi_l, &f, &so, &sdir, &stmax);
                 if (lany(ok)) {
                     lf w = LF(1.0f);
                     const li mis = ok & !ls.delta;
@@ -341,9 +343,10 @@ __kernel void path_trace(
             beta = v3_sel(live, v3_mul(beta, bs.weight), beta);
             eta_scale = live ? eta_scale * (bs.eta * bs.eta) : eta_scale;
             prev_pdf = live ? bs.pdf : prev_pdf;
-            // Next-event estimation samples wo's side only (nee_sample), so a refracted direction is
-            // reached by BSDF sampling alone: the emitter it meets takes full weight, as after a delta lobe.
-            prev_delta = live ? (bs.delta | refracted) : prev_delta;
+            // Next-event estimation samples wo's side only (nee_sample), except through rough glass,
+            // so another refracted direction is reached by BSDF sampling alone: the emitter it
+            // meets takes full weight, as after a delta lobe.
+            prev_delta = live ? (bs.delta | (refracted & !through)) : prev_delta;
             cone = (live & bs.delta) ? cone : LF(-1.0f);
             prev_p = v3_sel(live, s.p, prev_p);
 

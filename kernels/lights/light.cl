@@ -342,12 +342,16 @@ inline void light_shadow_ray(lv3 p, lv3 ng, const LightSample* ls, lv3* o, lv3* 
 // p (frame tt, tb, ns; geometric normal ng on wo's side), the BSDF value f
 // (cosine included) toward it and its shadow ray. Returns the lanes whose
 // sample can contribute (above both the shading and the geometric surface, f > 0).
+// Lanes in `through` (a transmitting, non-delta BSDF) also take samples below
+// the surface (below both normals), so that a point, spot or sun light is seen
+// through rough glass: BSDF sampling can never reach a delta light.
 inline li nee_sample(const SceneData* sd, const Material* m, lv3 p, lv3 ng, lv3 tt, lv3 tb, lv3 ns, lv3 wo_l,
-                     lf u_sel, lv2 u, LightSample* ls, lv3* wi_l, lv3* f, lv3* so, lv3* sdir, lf* stmax) {
+                     li through, lf u_sel, lv2 u, LightSample* ls, lv3* wi_l, lv3* f, lv3* so, lv3* sdir, lf* stmax) {
     li ok = light_sample(sd, p, u_sel, u, ls) & (ls->pdf > 0.0f);
     *wi_l = to_local(ls->wi, tt, tb, ns);
     // Reject directions on the wrong side of the true surface (shading-normal leaks).
-    ok &= (wi_l->z > 0.0f) & (v3_dot(ls->wi, ng) > 0.0f);
+    const lf gz = v3_dot(ls->wi, ng);
+    ok &= ((wi_l->z > 0.0f) & (gz > 0.0f)) | (through & (wi_l->z < 0.0f) & (gz < 0.0f));
     *f = v3_splat(LF(0.0f));
     if (lany(ok)) *f = bsdf_eval(m, wo_l, *wi_l);
     ok &= v3_any_positive(*f);
