@@ -6,7 +6,8 @@ hold every plugin docs/import.md calls supported: sensors perspective (cornell_b
 glass, textured, wrap, normalmap), thinlens (rough), orthographic (ortho_envmap); rfilters box,
 tent, gaussian, mitchell (rough), catmullrom (ortho_envmap); shapes rectangle, cube, sphere,
 obj, ply; BSDFs diffuse one- and two-sided, conductor (presets, eta/k, the default mirror),
-roughconductor, roughplastic, roughdielectric, thindielectric (rough), dielectric (glass), roughdielectric under point, spot and directional emitters (rough_glass),
+roughconductor, roughplastic, roughdielectric, thindielectric (rough), dielectric (glass),
+roughdielectric under point, spot and directional emitters (rough_glass),
 normalmap (normalmap: approximated, its warning expected); the approximated plastic,
 roughplastic and disk and the roughdielectric (approximated: bounds of their own, under an area
 light and an environment, see below); textures bitmap (textured; wrap:
