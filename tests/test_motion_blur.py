@@ -7,7 +7,8 @@
   frame is the same tiled and untiled (each sample's time is its own).
 * A camera panning and dollying with the shutter open (kernels/camera/camera_motion.cl)
   converges to the average of stills the same way, tiled == untiled.
-* What cannot move yet while the shutter is open is refused, naming the field.
+* What cannot move yet while the shutter is open is refused, naming the field (moving meshes:
+  tests/test_motion_blur_mesh.py).
 """
 
 from __future__ import annotations
@@ -141,7 +142,10 @@ def test_tiled_equals_untiled():
 @pytest.mark.parametrize(
     "change,needle",
     [
-        (lambda d: d["animation"]["tracks"][0].update(target="shapes[1].transform"), "shapes[1].transform: at frame 1 the rectangle moves"),
+        (
+            lambda d: (d["animation"]["tracks"][0].update(target="shapes[1].transform"), d["shapes"][1].update(emission=[1, 1, 1])),
+            "shapes[1].transform: at frame 1 an emitting rectangle moves",
+        ),
         (
             lambda d: d["animation"]["tracks"].append(  # the eye sweeps through the target mid-shutter
                 {"target": "camera.eye", "keys": [{"frame": 1, "value": [-1.4, 0, 0]}, {"frame": 3, "value": [0.6, 0, 0]}]}

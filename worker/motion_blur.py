@@ -11,8 +11,13 @@ own sampler key (kernels/integrators/path.cl: PATH_TIME_DIM), so tiled == untile
 holds; everything that does not move is untouched, so a static scene renders the
 same bits with the shutter open or closed. A camera that moves over the shutter gives its
 look-at inputs at both ends (`camera_motion`); each sample rebuilds its frame at its own time
-(kernels/camera/camera_motion.cl). What else might move over the shutter (meshes,
-ellipsoids, emitters) the contract refuses (`timeline.shutter_problems`).
+(kernels/camera/camera_motion.cl). A triangle shape (mesh, rectangle, quad, box, any tessellated
+shape) whose transform differs between the shutter's ends moves its triangles rigidly with it: the
+frame's world triangles are carried to each end by the end's transform times the inverse of the
+frame's (`moving_triangles`), and each vertex moves linearly between its two ends on the device
+(kernels/geometry/moving_triangle_intersector.cl: linear motion blur, exact for a translation or a
+scale that change linearly, a rotation taken by its chord). What else might move over the shutter
+(ellipsoids, emitters) the contract refuses (`timeline.shutter_problems`).
 """
 
 from __future__ import annotations
@@ -23,8 +28,10 @@ from service.scene import Scene
 from service.scene.camera import Camera
 from service.scene.shapes import Sphere
 from service.scene.timeline import scene_at_time, shutter_open
+from service.scene.transforms import transform_points
 
 from .bvh.ellipsoids import MovingSpheres
+from .bvh.moving_triangles import MovingTriangles
 
 
 def moving_spheres(scene: Scene) -> MovingSpheres:
@@ -51,6 +58,38 @@ def moving_spheres(scene: Scene) -> MovingSpheres:
     if not index:
         return MovingSpheres.none()
     return MovingSpheres(np.asarray(index, np.int64), np.asarray(c0), np.asarray(r0), np.asarray(c1), np.asarray(r1))
+
+
+def moving_triangles(scene: Scene, triangles: np.ndarray, shape_of_triangle: np.ndarray | None) -> MovingTriangles:
+    """The triangles (indices into the compiled frame's ``triangles``, whose shapes ``shape_of_triangle`` names)
+    whose shape's transform differs between the shutter's open and close, with their vertices at both ends: the
+    frame's world vertices carried by M_end M_frame^-1 (float64), so a tessellated or flipped shape moves exactly
+    the triangles the frame renders."""
+    if not shutter_open(scene) or scene.animation is None or not scene.animation.tracks or shape_of_triangle is None:
+        return MovingTriangles.none()
+    shutter = scene.camera.shutter
+    assert shutter is not None
+    k = scene.animation.start
+    at_open, at_close = scene_at_time(scene, k + shutter.open), scene_at_time(scene, k + shutter.close)
+    owner = np.asarray(shape_of_triangle)
+    index, v0, v1 = [], [], []
+    for si, (shape, s0, s1) in enumerate(zip(scene.shapes, at_open.shapes, at_close.shapes, strict=True)):
+        if isinstance(shape, Sphere):
+            continue
+        m0, m1 = s0.matrix(), s1.matrix()
+        if np.array_equal(m0, m1):
+            continue
+        mine = np.nonzero(owner == si)[0]
+        if not len(mine):
+            continue
+        to_frame = np.linalg.inv(shape.matrix())
+        world = np.asarray(triangles, np.float64)[mine].reshape(-1, 3)
+        index.append(mine)
+        v0.append(transform_points(m0 @ to_frame, world).reshape(-1, 3, 3))
+        v1.append(transform_points(m1 @ to_frame, world).reshape(-1, 3, 3))
+    if not index:
+        return MovingTriangles.none()
+    return MovingTriangles(np.concatenate(index).astype(np.int64), np.concatenate(v0), np.concatenate(v1))
 
 
 def _camera_end(cam: Camera, aspect: float) -> dict[str, np.ndarray]:

@@ -94,7 +94,7 @@ class SceneRenderer:
         # uploads the scene buffers, which need only the compiled scene.
         # The resident geometry carries the alpha masks (they follow the materials), the ellipsoids'
         # and moving spheres' records too: a frame with any makes its own.
-        if cs.alpha_masks.size or len(cs.ellipsoids) or len(cs.moving_spheres):  # (their records are per frame)
+        if cs.alpha_masks.size or len(cs.ellipsoids) or len(cs.moving_spheres) or len(cs.moving_triangles):  # (records per frame)
             geometry_cache = None
         key = geometry_key(cs.triangles, cs.spheres, cs.parallelograms) if geometry_cache is not None else ""
         cached = geometry_cache.lookup(key) if geometry_cache is not None else None
@@ -114,6 +114,7 @@ class SceneRenderer:
                     bvh_stats,
                     ellipsoids=cs.ellipsoids,
                     moving_spheres=cs.moving_spheres,
+                    moving_triangles=cs.moving_triangles,
                 )
                 self.scene_buffers = SceneBuffers(self.device, cs)
                 self.geometry = build.result()

@@ -45,9 +45,10 @@ from service.scene.transforms import transform_normals, transform_points
 from .alpha_masks import alpha_mask_buffer
 from .assets import AssetSource
 from .bvh.ellipsoids import Ellipsoids, MovingSpheres
+from .bvh.moving_triangles import MovingTriangles
 from .fresnel_diffuse import diffuse_fresnel_reflectance
 from .geometry import find_parallelograms
-from .motion_blur import camera_motion, moving_spheres
+from .motion_blur import camera_motion, moving_spheres, moving_triangles
 from .surface_maps import link_maps, maps_record, needs_tangents
 from .tangents import transform_tangents, vertex_tangents
 from .tessellation import needs_tessellation, tessellate_shape
@@ -137,6 +138,9 @@ class CompiledScene:
     ellipsoids: Ellipsoids = field(default_factory=Ellipsoids.none)
     # the spheres that move while the shutter is open (worker/motion_blur.py): GeometryBuffers.build's `moving_spheres`
     moving_spheres: MovingSpheres = field(default_factory=MovingSpheres.none)
+    # the triangles that move while the shutter is open, and their ends (worker/motion_blur.py): GeometryBuffers.build's
+    # `moving_triangles`
+    moving_triangles: MovingTriangles = field(default_factory=MovingTriangles.none)
 
     @property
     def n_lights(self) -> int:
@@ -567,6 +571,7 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
         tangent_rows=tangent_rows,
         alpha_masks=alpha_mask_buffer(models, tri_info[:, 0], tri_uvs, spheres_a, sphere_info_a[:, 0], assets),
         moving_spheres=moving,
+        moving_triangles=moving_triangles(scene, triangles, owner),
         ellipsoids=Ellipsoids(
             np.asarray(ell_index, np.int64), np.asarray(ell_centre).reshape(-1, 3), np.asarray(ell_matrix).reshape(-1, 3, 3)
         ),

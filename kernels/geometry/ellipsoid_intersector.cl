@@ -17,8 +17,14 @@
 // LANE_MOVING_SPHERE): its centre and radius at the ray's time (BvhRay.time, [0, 1) over the
 // shutter) are interpolated linearly between the shutter's open and close, and its box in the
 // tree is the union of its boxes at both ends, which bounds it in between.
+//
+// A triangle that moves while the shutter is open is a record lane too (MTR_* words, kind
+// LANE_MOVING_TRIANGLE; geometry/moving_triangle_intersector.cl): its hit reports the triangle's
+// id and barycentrics instead of a sphere and a normal.
 #ifndef GEOMETRY_ELLIPSOID_INTERSECTOR_CL
 #define GEOMETRY_ELLIPSOID_INTERSECTOR_CL
+
+#include "geometry/moving_triangle_intersector.cl"
 
 // ELLIPSOID_TEST_DEFINE(P, RT, ABS, SQRT, MIN) defines P##_hit(record, ray, &nu, &nv): the
 // hit distance (> 0 where the ray hits; -1 where not) and the octahedral world normal.
@@ -116,16 +122,17 @@ inline bool ell_packet_hit(__global const float* restrict pk, float3 o, float3 d
         if (!(pk[SPH_RADIUS_ROW * GEOM_PACKET_W + lane] < 0.0f)) continue;
         float nu, nv;
         __global const float* restrict e = ELL_RECORD(pk, lane);
-        const float th = e[ELL_KIND_ROW] == (float)LANE_MOVING_SPHERE
-                             ? msp_ray_hit(e, o.x, o.y, o.z, d.x, d.y, d.z, time, &nu, &nv)
-                             : ell_ray_hit(e, o.x, o.y, o.z, d.x, d.y, d.z, &nu, &nv);
+        const float kind = e[ELL_KIND_ROW];
+        const float th = kind == (float)LANE_MOVING_SPHERE     ? msp_ray_hit(e, o.x, o.y, o.z, d.x, d.y, d.z, time, &nu, &nv)
+                         : kind == (float)LANE_MOVING_TRIANGLE ? mtr_ray_hit(e, o.x, o.y, o.z, d.x, d.y, d.z, time, &nu, &nv)
+                                                               : ell_ray_hit(e, o.x, o.y, o.z, d.x, d.y, d.z, &nu, &nv);
         if (th > 0.0f && th < *t) {
             found = true;
             if (any) return true;
             *t = th;
             *u = nu;
             *v = nv;
-            *prim = -as_int(pk[SPH_ID_ROW * GEOM_PACKET_W + lane]) - 1;
+            *prim = mtr_record_prim(e, as_int(pk[SPH_ID_ROW * GEOM_PACKET_W + lane]));
         }
     }
     return found;

@@ -25,7 +25,12 @@
   row-major, and the tolerance base of the unit-sphere test in object space
   (kernels/geometry/ellipsoid_intersector.cl; worker/bvh/ellipsoids.py).
   A sphere that moves while the shutter is open is such a lane too, with a
-  `MOVING_SPHERE` record (the records' last word says which).
+  `MOVING_SPHERE` record (the record's word 15 says which), and so is a
+  triangle that moves while the shutter is open: the sphere tree is the tree of
+  primitives with boxes of their own, and a moving triangle is a lane of it over
+  the union of its boxes at the shutter's ends, with a `MOVING_TRIANGLE` record
+  (24 words; kernels/geometry/moving_triangle_intersector.cl). Its hit reports the
+  triangle (prim >= 0, barycentric u, v) as the triangle tree's do.
 """
 
 from __future__ import annotations
@@ -64,7 +69,19 @@ MOVING_SPHERE = Rows(
     doc="one moving sphere's record (words): centre at shutter open, its displacement to shutter close, the radii at "
     "open and close (linear in between), tolerance base, kind LANE_MOVING_SPHERE",
 )
-LANE_RECORDS = Constants({"LANE_ELLIPSOID": 0, "LANE_MOVING_SPHERE": 1}, "the kinds of a sphere packet's record lanes")
+MOVING_TRIANGLE = Rows(
+    "MTR",
+    (
+        *("v0_x", "v0_y", "v0_z", "e1_x", "e1_y", "e1_z", "e2_x", "e2_y", "e2_z"),
+        *("dv0_x", "dv0_y", "dv0_z", "de1_x", "de1_y", "de1_z", "kind"),
+        *("de2_x", "de2_y", "de2_z", "id", "pad0", "pad1", "pad2", "pad3"),
+    ),
+    doc="one moving triangle's record (words): v0, e1 = v1 - v0, e2 = v2 - v0 at shutter open, their changes to "
+    "shutter close (linear in between; de2 after the kind word, which is word 15 in every record), the triangle's id",
+)
+LANE_RECORDS = Constants(
+    {"LANE_ELLIPSOID": 0, "LANE_MOVING_SPHERE": 1, "LANE_MOVING_TRIANGLE": 2}, "the kinds of a sphere packet's record lanes"
+)
 
 LEAF_KINDS = Constants({"LEAF_TRI": 0, "LEAF_SPH": 1, "LEAF_PAR": 2}, "the primitive kind of a leaf")
 
@@ -82,4 +99,4 @@ CONSTANTS = Constants(
     "BVH node and leaf-code constants",
 )
 
-FAMILY = (NODE, TRIANGLE, PARALLELOGRAM, SPHERE, ELLIPSOID, MOVING_SPHERE, LANE_RECORDS, LEAF_KINDS, CONSTANTS)
+FAMILY = (NODE, TRIANGLE, PARALLELOGRAM, SPHERE, ELLIPSOID, MOVING_SPHERE, MOVING_TRIANGLE, LANE_RECORDS, LEAF_KINDS, CONSTANTS)

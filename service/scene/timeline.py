@@ -438,8 +438,8 @@ def scene_at_time(scene: Scene, t: float, limits: Limits = DEFAULT_LIMITS) -> Sc
 
 def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]:
     """What motion blur cannot render yet: only the path integrator draws it, and of what moves while the
-    shutter is open, only the camera and spheres (not ellipsoids, not emitters): a moving mesh or other shape is
-    refused by its field, at the first frame where it moves."""
+    shutter is open, the camera, spheres and triangle shapes (meshes, rectangles, quads, boxes, tessellated
+    shapes), not ellipsoids or emitters: those are refused by their field, at the first frame where they move."""
     if not shutter_open(scene):
         return []
     if scene.integrator.type != "path":
@@ -498,8 +498,10 @@ def camera_sweep_problem(c0, c1) -> str | None:
 
 def motion_problem(s0, s1) -> str | None:
     """Why the shape cannot move from s0 (the shutter's open) to s1 (its close), or None."""
-    if s0.type != "sphere":
-        return f"the {s0.type} moves while the shutter is open; motion blur moves the camera and spheres only (yet)"
+    if s0.type != "sphere":  # its triangles move linearly between their ends (worker/motion_blur.py: moving_triangles)
+        if s0.is_emitter() or s1.is_emitter():
+            return f"an emitting {s0.type} moves while the shutter is open; moving lights are not blurred (yet)"
+        return None
     if s0.is_ellipsoid() or s1.is_ellipsoid():
         return "an ellipsoid moves while the shutter is open; motion blur moves round spheres only (yet)"
     if s0.is_emitter():

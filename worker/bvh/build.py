@@ -44,7 +44,8 @@ import numpy as np
 from kernels.layout import bvh as layout
 
 from . import _build
-from .ellipsoids import Ellipsoids, MovingSpheres, mark_ellipsoid_lanes, sphere_boxes
+from .ellipsoids import Ellipsoids, MovingSpheres, RecordLanes, mark_ellipsoid_lanes, sphere_boxes
+from .moving_triangles import MovingTriangles, restore_triangle_ids, static_tree_input
 
 WIDE = layout.WIDE
 NODE_FLOATS = layout.NODE.words
@@ -125,6 +126,7 @@ def build_bvh(
     threads: int | None = None,
     ellipsoids: Ellipsoids | None = None,
     moving_spheres: MovingSpheres | None = None,
+    moving_triangles: MovingTriangles | None = None,
 ) -> BVH:
     """The device BVH of ``triangles`` (n, 3, 3) and ``spheres`` (m, 4: centre, radius);
     ``pairs`` (k, 2): triangle indices (a, b) intersected as one parallelogram each
@@ -132,7 +134,10 @@ def build_bvh(
     ``threads``: build threads (default: the cores this process may use); the result
     does not depend on it. ``ellipsoids``: which spheres are ellipsoids, and their maps
     (worker/bvh/ellipsoids.py: built over their exact boxes, intersected in object space);
-    ``moving_spheres``: which move while the shutter is open (over the union of their boxes)."""
+    ``moving_spheres``: which move while the shutter is open (over the union of their boxes);
+    ``moving_triangles``: which triangles move while the shutter is open, and their ends (they leave the
+    triangle tree for the sphere tree's record lanes, over the union of their boxes:
+    worker/bvh/moving_triangles.py)."""
     tris = _as_f32(triangles, (3, 3), "triangles")
     sph = _as_f32(spheres if spheres is not None else np.zeros((0, 4), np.float32), (4,), "spheres")
     pr = None
@@ -148,14 +153,24 @@ def build_bvh(
         raise ValueError(f"threads must be in 1..{MAX_THREADS}")
     t0 = time.perf_counter()
     ell = ellipsoids if ellipsoids is not None and len(ellipsoids) else None
-    specials = [x for x in (ell, moving_spheres) if x is not None and len(x)]
-    boxes = sphere_boxes(sph, *specials) if specials else None
+    specials: list[Ellipsoids | MovingSpheres | RecordLanes] = [x for x in (ell, moving_spheres) if x is not None and len(x)]
+    boxes = sphere_boxes(sph, *specials) if specials else None  # type: ignore[arg-type]  # (no record lanes yet)
+    tree_tris, tree_sph, static_ids = tris, sph, None
+    if moving_triangles is not None and len(moving_triangles):  # the static ones in the triangle tree, these in the sphere tree
+        static_ids, pr = static_tree_input(len(tris), moving_triangles, pr)
+        tree_tris = np.ascontiguousarray(tris[static_ids])
+        tree_sph = np.ascontiguousarray(np.concatenate([sph, moving_triangles.bounding_spheres()]))
+        base = boxes if boxes is not None else sphere_boxes(sph)
+        boxes = np.ascontiguousarray(np.concatenate([base, np.concatenate(moving_triangles.boxes(), axis=1)]), np.float32)
+        specials.append(RecordLanes(len(sph) + np.arange(len(moving_triangles)), moving_triangles.records()))
     out = _build.build(
-        tris, sph, packet_width, max_leaf, bins, max_depth, packet_cost, pr, min(small_tree, 8 * packet_width), n_threads, boxes
+        tree_tris, tree_sph, packet_width, max_leaf, bins, max_depth, packet_cost, pr, min(small_tree, 8 * packet_width), n_threads, boxes
     )
     nodes = np.frombuffer(out.pop("nodes"), dtype=np.float32)
     prims = np.frombuffer(out.pop("prims"), dtype=np.float32)
     root = int(out.pop("root"))
+    if static_ids is not None:
+        prims = restore_triangle_ids(nodes, prims, root, packet_width, static_ids)
     if specials:
         prims = mark_ellipsoid_lanes(nodes, prims, root, packet_width, *specials)
     seconds = time.perf_counter() - t0
@@ -165,6 +180,7 @@ def build_bvh(
     out["n_spheres"] = len(sph)
     out["n_ellipsoids"] = len(ell) if ell is not None else 0
     out["n_moving_spheres"] = len(moving_spheres) if moving_spheres is not None else 0
+    out["n_moving_triangles"] = len(moving_triangles) if moving_triangles is not None else 0
     out["n_primitives"] = len(tris) - out["parallelograms"] + len(sph)
     return BVH(nodes=nodes, prims=prims, root=root, packet_width=packet_width, build_seconds=seconds, stats=out)
 

@@ -20,6 +20,8 @@ import numpy as np
 
 from kernels.layout import bvh as layout
 
+from .moving_triangles import leaf_packets
+
 REC_WORDS = len(layout.ELLIPSOID.rows)
 _ROW = {name: i for i, name in enumerate(layout.ELLIPSOID.rows)}
 
@@ -118,39 +120,49 @@ def sphere_boxes(spheres: np.ndarray, *specials: Ellipsoids | MovingSpheres) -> 
     return np.ascontiguousarray(boxes, np.float32)
 
 
+@dataclass
+class RecordLanes:
+    """Sphere-tree primitives (``index`` into the builder's sphere array) that are record lanes, and their
+    records (``records``: one row of words each, of any width), e.g. moving triangles (worker/bvh/moving_triangles.py)."""
+
+    index: np.ndarray
+    rows: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def records(self) -> np.ndarray:
+        return self.rows
+
+
 def mark_ellipsoid_lanes(
-    nodes: np.ndarray, prims: np.ndarray, root: int, packet_width: int, *specials: Ellipsoids | MovingSpheres
+    nodes: np.ndarray, prims: np.ndarray, root: int, packet_width: int, *specials: Ellipsoids | MovingSpheres | RecordLanes
 ) -> np.ndarray:
-    """prims with the special spheres' lanes (ellipsoids, moving spheres) of every sphere leaf marked
-    and their records appended."""
-    from .build import EMPTY_REF, LEAF_SPH, ROW_SPH_C, ROW_SPH_ID, ROW_SPH_RADIUS, ROW_SPH_TOLBASE, SPH_ROWS, decode_leaf
+    """prims with the special spheres' lanes (ellipsoids, moving spheres, other record lanes) of every sphere
+    leaf marked and their records appended (each special's records may have their own width)."""
+    from .build import LEAF_SPH, ROW_SPH_C, ROW_SPH_ID, ROW_SPH_RADIUS, ROW_SPH_TOLBASE
 
     index = np.concatenate([np.asarray(sp.index, np.int64) for sp in specials]) if specials else np.zeros(0, np.int64)
     if not len(index):
         return prims
-    records = np.concatenate([sp.records() for sp in specials])
-    out = np.concatenate([np.asarray(prims, np.float32), records.ravel()])
+    parts = [np.asarray(sp.records(), np.float32) for sp in specials]
+    widths = np.concatenate([np.full(len(r), r.shape[1], np.int64) for r in parts])
+    starts = np.cumsum(widths) - widths  # each record's first word after the tree's packets
+    records = np.concatenate([r.ravel() for r in parts])
+    out = np.concatenate([np.asarray(prims, np.float32), records])
     first_record = len(prims)
     slot = np.full(int(index.max()) + 1, -1, np.int64)
     slot[index] = np.arange(len(index))
-    refs = np.asarray(nodes, np.float32).view(np.int32).reshape(-1, layout.NODE.words)[:, layout.NODE.word("child") :][:, : layout.WIDE]
-    refs = np.append(refs.ravel(), np.int32(root))
-    code = ~refs & 0x7FFFFFFF
-    leaves = refs[(refs < 0) & (refs != EMPTY_REF) & ((code >> layout.CONSTANTS["LEAF_KIND_SHIFT"]) == LEAF_SPH)]
     W = packet_width
-    for ref in np.unique(leaves):
-        _, packets, offset = decode_leaf(int(ref))
-        offset *= W  # decode_leaf counts in packet_width floats
-        for p in range(packets):
-            base = offset + p * SPH_ROWS * W
-            ids = out[base + ROW_SPH_ID * W : base + (ROW_SPH_ID + 1) * W].view(np.int32)
-            k = np.where(ids < len(slot), slot[np.minimum(ids, len(slot) - 1)], -1)
-            lanes = np.nonzero(k >= 0)[0]
-            if not len(lanes):
-                continue
-            for a in range(3):
-                out[base + (ROW_SPH_C + a) * W + lanes] = np.nan  # the sphere test never hits it
-            out[base + ROW_SPH_RADIUS * W + lanes] = -1.0
-            delta = (first_record + REC_WORDS * k[lanes] - base).astype(np.int32)
-            out[base + ROW_SPH_TOLBASE * W + lanes] = delta.view(np.float32)
+    base = leaf_packets(nodes, root, W, (LEAF_SPH,))[0][:, None]  # every sphere packet, (P, 1)
+    lane = np.arange(W)[None, :]
+    ids = out[base + ROW_SPH_ID * W + lane].view(np.int32)
+    k = np.where((ids >= 0) & (ids < len(slot)), slot[np.clip(ids, 0, len(slot) - 1)], -1)
+    hit = k >= 0
+    where = np.broadcast_to(base, k.shape)[hit], np.broadcast_to(lane, k.shape)[hit]
+    for a in range(3):
+        out[where[0] + (ROW_SPH_C + a) * W + where[1]] = np.nan  # the sphere test never hits it
+    out[where[0] + ROW_SPH_RADIUS * W + where[1]] = -1.0
+    delta = (first_record + starts[k[hit]] - where[0]).astype(np.int32)
+    out[where[0] + ROW_SPH_TOLBASE * W + where[1]] = delta.view(np.float32)
     return out

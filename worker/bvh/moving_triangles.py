@@ -1,0 +1,126 @@
+"""Triangles that move while the shutter is open, in the sphere tree of the BVH (kernels/layout/bvh.py: MOVING_TRIANGLE).
+
+A moving triangle has two vertex sets, at the shutter's open (``v0``) and close (``v1``); in between
+each vertex moves linearly (linear motion blur). The sphere tree is the BVH's tree of primitives
+with boxes of their own (ellipsoids, moving spheres): a moving triangle is built into it as one
+more primitive over the union of its boxes at both ends, which holds the triangle at every time in
+between (a vertex at time u is a convex combination of its two ends, so it lies in the union box),
+and its lanes are then marked as record lanes whose `MOVING_TRIANGLE` record
+kernels/geometry/moving_triangle_intersector.cl intersects at the ray's time. The triangle tree
+keeps the static triangles only (``static_tree_input``); their ids are the scene's again after the
+build (``restore_triangle_ids``), so every hit names the scene's triangle as before.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from kernels.layout import bvh as layout
+
+REC_WORDS = len(layout.MOVING_TRIANGLE.rows)
+_W = {name: i for i, name in enumerate(layout.MOVING_TRIANGLE.rows)}
+
+
+@dataclass
+class MovingTriangles:
+    """Which triangles (``index`` into the scene's triangle array) move while the shutter is open, and
+    their vertices at the shutter's open (``v0``, (k, 3, 3)) and close (``v1``), linear in between."""
+
+    index: np.ndarray
+    v0: np.ndarray
+    v1: np.ndarray
+
+    @classmethod
+    def none(cls) -> MovingTriangles:
+        return cls(np.zeros(0, np.int64), np.zeros((0, 3, 3)), np.zeros((0, 3, 3)))
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def boxes(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi), each (k, 3) float32: the union of the triangle's boxes at both ends, widened by a relative
+        1e-6 of its size and position (the device's float32 interpolation of the vertices rounds within it)."""
+        a, b = np.asarray(self.v0, np.float64), np.asarray(self.v1, np.float64)
+        both = np.concatenate([a, b], axis=1)  # (k, 6, 3)
+        lo, hi = both.min(axis=1), both.max(axis=1)
+        slack = 1e-6 * (np.abs(both).max(axis=(1, 2))[:, None] + (hi - lo).max(axis=1)[:, None])
+        lo, hi = lo - slack, hi + slack
+        return np.nextafter(lo.astype(np.float32), np.float32(-np.inf)), np.nextafter(hi.astype(np.float32), np.float32(np.inf))
+
+    def bounding_spheres(self) -> np.ndarray:
+        """(k, 4) float32: a sphere around each box (centre, half diagonal), the builder's sphere input (its lanes are
+        then record lanes: only the box is used)."""
+        lo, hi = (x.astype(np.float64) for x in self.boxes())
+        centre = 0.5 * (lo + hi)
+        radius = 0.5 * np.linalg.norm(hi - lo, axis=1)
+        return np.concatenate([centre, radius[:, None]], axis=1).astype(np.float32)
+
+    def records(self) -> np.ndarray:
+        """(k, REC_WORDS) float32 (kernels/layout/bvh.py: MOVING_TRIANGLE): v0, e1, e2 at the open end, their changes
+        to the close end, the kind and the triangle's id."""
+        rec = np.zeros((len(self), REC_WORDS), np.float32)
+        if not len(self):
+            return rec
+        a, b = (np.asarray(x, np.float32).astype(np.float64) for x in (self.v0, self.v1))
+        ea = np.stack([a[:, 0], a[:, 1] - a[:, 0], a[:, 2] - a[:, 0]], 1)  # v0, e1, e2 at open
+        eb = np.stack([b[:, 0], b[:, 1] - b[:, 0], b[:, 2] - b[:, 0]], 1)
+        for j, name in enumerate(("v0", "e1", "e2")):
+            rec[:, _W[f"{name}_x"] : _W[f"{name}_x"] + 3] = ea[:, j]
+            rec[:, _W[f"d{name}_x"] : _W[f"d{name}_x"] + 3] = eb[:, j] - ea[:, j]
+        rec[:, _W["kind"]] = layout.LANE_RECORDS["LANE_MOVING_TRIANGLE"]
+        rec[:, _W["id"]] = np.asarray(self.index, np.int32).view(np.float32)
+        return rec
+
+
+def static_tree_input(n_triangles: int, moving: MovingTriangles, pairs: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+    """(the scene's ids of the triangles that stay in the triangle tree, the parallelogram pairs among them
+    renumbered to their positions in it). A parallelogram moves as a whole (both halves are one shape's)."""
+    keep = np.ones(n_triangles, bool)
+    keep[np.asarray(moving.index, np.int64)] = False
+    static_ids = np.nonzero(keep)[0]
+    if pairs is None or not len(pairs):
+        return static_ids, pairs
+    both = keep[pairs[:, 0]] & keep[pairs[:, 1]]
+    if np.any(both != (keep[pairs[:, 0]] | keep[pairs[:, 1]])):
+        raise ValueError("moving triangles: a parallelogram has one moving half and one static half")
+    position = np.full(n_triangles, -1, np.int64)
+    position[static_ids] = np.arange(len(static_ids))
+    kept = position[pairs[both]].astype(np.int32)
+    return static_ids, (np.ascontiguousarray(kept) if len(kept) else None)
+
+
+def leaf_packets(nodes: np.ndarray, root: int, packet_width: int, kinds: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """(the first float of every packet of the tree's leaves of the given kinds (each leaf once), its leaf's kind)."""
+    from .build import EMPTY_REF, PAR_ROWS, SPH_ROWS, TRI_ROWS
+
+    refs = np.asarray(nodes, np.float32).view(np.int32).reshape(-1, layout.NODE.words)[:, layout.NODE.word("child") :][:, : layout.WIDE]
+    refs = np.append(refs.ravel(), np.int32(root))
+    refs = np.unique(refs[(refs < 0) & (refs != EMPTY_REF)])
+    code = (~refs & 0x7FFFFFFF).astype(np.int64)
+    kind = code >> layout.CONSTANTS["LEAF_KIND_SHIFT"]
+    sel = np.isin(kind, kinds)
+    code, kind = code[sel], kind[sel]
+    packets = ((code >> layout.CONSTANTS["LEAF_PACKETS_SHIFT"]) & (layout.CONSTANTS["LEAF_MAX_PACKETS"] - 1)) + 1
+    offset = 2 * packet_width * (code & ((1 << layout.CONSTANTS["LEAF_OFFSET_BITS"]) - 1))
+    rows = np.choose(kind, [TRI_ROWS, SPH_ROWS, PAR_ROWS])
+    first = np.repeat(offset, packets)
+    within = np.arange(len(first)) - np.repeat(np.cumsum(packets) - packets, packets)
+    return first + within * np.repeat(rows, packets) * packet_width, np.repeat(kind, packets)
+
+
+def restore_triangle_ids(nodes: np.ndarray, prims: np.ndarray, root: int, packet_width: int, static_ids: np.ndarray) -> np.ndarray:
+    """prims with the triangle tree's ids (positions among the static triangles) turned back into the scene's."""
+    from .build import LEAF_PAR, LEAF_TRI, ROW_PAR_IDA, ROW_PAR_IDB, ROW_TRI_ID
+
+    out = np.array(prims, np.float32)
+    starts, kinds = leaf_packets(nodes, root, packet_width, (LEAF_TRI, LEAF_PAR))
+    lanes = np.arange(packet_width)
+    ids = np.asarray(static_ids, np.int32)
+    for kind, rows in ((LEAF_TRI, (ROW_TRI_ID,)), (LEAF_PAR, (ROW_PAR_IDA, ROW_PAR_IDB))):
+        base = starts[kinds == kind]
+        for row in rows:
+            at = (base[:, None] + row * packet_width + lanes[None, :]).ravel()
+            out[at] = ids[out[at].view(np.int32)].view(np.float32)
+    return out
