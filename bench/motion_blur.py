@@ -16,10 +16,16 @@ the path integrator in process (worker.render.render_frame), interleaved rounds:
   camera rebuilt at its time (kernels/camera/camera_motion.cl); the BVH is the
   still's.
 
+* ``mstill`` and ``mesh``: the spheres held still and the ≥100k-triangle sheet moving
+  (a transform track: it slides by 0.2 and turns by 2 degrees over the shutter),
+  with the shutter closed (the sheet sharp at frame 2) and open: every triangle of
+  the sheet is a moving-triangle lane of the BVH's sphere tree, over the union of
+  its boxes at the shutter's ends, intersected at each sample's time
+  (kernels/geometry/moving_triangle_intersector.cl).
+
 Printed per round: seconds of the render (after the scene is prepared, the BVH built),
-Msamples/s, CPU seconds of this process, and the blur/still and pan/still ratios. Meshes do not
-move under motion blur yet (the contract refuses them): the ≥100k triangles here are
-static, and what moves is spheres.
+Msamples/s, CPU seconds of this process, and the blur/still, pan/still and mesh/mstill
+ratios; then the preparation seconds (scene compile, BVH build, uploads) of the sheet still and moving.
 """
 
 from __future__ import annotations
@@ -45,8 +51,11 @@ def sheet(n_triangles: int) -> dict:
     return {"type": "mesh", "vertices": v.tolist(), "indices": tris.tolist()}
 
 
-def scene(n_triangles: int, n_spheres: int, spp: int, size: int, shutter: tuple[float, float], pan: bool = False) -> dict:
-    """The benchmark's scene: the spheres move (pan False), or they hold still and the camera pans (pan True)."""
+def scene(
+    n_triangles: int, n_spheres: int, spp: int, size: int, shutter: tuple[float, float], pan: bool = False, mesh: bool = False
+) -> dict:
+    """The benchmark's scene: the spheres move (pan and mesh False), or they hold still and the camera pans
+    (pan True) or the sheet moves (mesh True)."""
     rng = np.random.default_rng(3)
     shapes = [sheet(n_triangles)]
     tracks = []
@@ -64,6 +73,17 @@ def scene(n_triangles: int, n_spheres: int, spp: int, size: int, shutter: tuple[
         tracks = [
             {"target": "camera.eye", "keys": [{"frame": 1, "value": [-0.6, 0, 8]}, {"frame": 3, "value": [0.6, 0.3, 7.6]}]},
             {"target": "camera.target", "keys": [{"frame": 1, "value": [-0.8, 0, 0]}, {"frame": 3, "value": [0.8, 0, 0]}]},
+        ]
+    if mesh:  # 0.4 and 4 degrees about z over frames 1-3: 0.2 and 2 degrees over the shutter [1.5, 2.5]
+        s, c = np.sin(np.radians(1.0)), np.cos(np.radians(1.0))
+        tracks = [
+            {
+                "target": "shapes[0].transform",
+                "keys": [
+                    {"frame": 1, "value": {"translate": [-0.2, 0, 0], "rotate": [0, 0, -s, c]}},
+                    {"frame": 3, "value": {"translate": [0.2, 0, 0], "rotate": [0, 0, s, c]}},
+                ],
+            }
         ]
     return {
         "camera": {"eye": [0, 0, 8], "target": [0, 0, 0], "fov": 50, "shutter": {"open": shutter[0], "close": shutter[1]}},
@@ -88,10 +108,17 @@ def main() -> None:
     ap.add_argument("--size", type=int, default=128)
     ap.add_argument("--rounds", type=int, default=2)
     a = ap.parse_args()
+    cases = (
+        ("still", (0.0, 0.0), False, False),
+        ("blur", (-0.5, 0.5), False, False),
+        ("pan", (-0.5, 0.5), True, False),
+        ("mstill", (0.0, 0.0), False, True),
+        ("mesh", (-0.5, 0.5), False, True),
+    )
     stills = {
-        name: scene_at(validate_scene(scene(a.triangles, a.spheres, a.spp, a.size, sh, pan)), 2)
-        for name, sh, pan in (("still", (0.0, 0.0), False), ("blur", (-0.5, 0.5), False), ("pan", (-0.5, 0.5), True))
+        name: scene_at(validate_scene(scene(a.triangles, a.spheres, a.spp, a.size, sh, pan, mesh)), 2) for name, sh, pan, mesh in cases
     }
+    builds: dict[str, float] = {}
     samples = a.size * a.size * a.spp
     print(f"{a.triangles} static triangles (about), {a.spheres} spheres, {a.size}x{a.size} at {a.spp} spp")
     print(f"{'round':>5} {'render':>6} {'render s':>8} {'Msamples/s':>11} {'CPU s':>7}  (render s: after the BVH and uploads)")
@@ -103,8 +130,13 @@ def main() -> None:
             _, total = render_frame(still, timings=timings)
             render_s = total - timings["prepare_seconds"]
             seconds[name] = render_s
+            builds[name] = timings["prepare_seconds"]
             print(f"{r + 1:>5} {name:>6} {render_s:8.2f} {samples / render_s / 1e6:11.3f} {cpu() - c0:7.2f}")
-        print(f"{r + 1:>5} blur/still: {seconds['blur'] / seconds['still']:.3f}  pan/still: {seconds['pan'] / seconds['still']:.3f}")
+        print(
+            f"{r + 1:>5} blur/still: {seconds['blur'] / seconds['still']:.3f}  pan/still: {seconds['pan'] / seconds['still']:.3f}"
+            f"  mesh/mstill: {seconds['mesh'] / seconds['mstill']:.3f}"
+        )
+    print(f"prepare s (compile, BVH, uploads; last round): mstill {builds['mstill']:.2f}, mesh {builds['mesh']:.2f}")
 
 
 if __name__ == "__main__":

@@ -78,7 +78,7 @@ def test_bounds_hold_every_moving_triangle_at_both_ends():
                 rec = bvh.prims[base + int(pk[4, lane : lane + 1].view(np.int32)[0]) :][:24]
                 if rec[15] != 2:  # (an ellipsoid or moving sphere)
                     continue
-                tid = int(rec[19 : 20].view(np.int32)[0])
+                tid = int(rec[19:20].view(np.int32)[0])
                 j = slot[tid]
                 found_moving.append(tid)
                 for ends in (mt.v0[j], mt.v1[j]):
@@ -143,7 +143,8 @@ def test_rays_at_their_times_hit_what_brute_force_hits():
     out, occ = np.empty((len(o), 4), np.float32), np.empty(len(o), np.int32)
     outb, occb = cl.Buffer(dev.ctx, mf.WRITE_ONLY, out.nbytes), cl.Buffer(dev.ctx, mf.WRITE_ONLY, occ.nbytes)
     prog = dev.program(kernels.source_from_text(TRACE_AT), tuple(geo.kernel_args.build_options))
-    cl.Kernel(prog, "trace_at")(dev.queue, (dev.global_size(len(o)),), (dev.local_size,), *geo.kernel_args, ob, db, np.int32(len(o)), outb, occb)
+    size = (dev.global_size(len(o)),), (dev.local_size,)
+    cl.Kernel(prog, "trace_at")(dev.queue, *size, *geo.kernel_args, ob, db, np.int32(len(o)), outb, occb)
     cl.enqueue_copy(dev.queue, out, outb)
     cl.enqueue_copy(dev.queue, occ, occb)
     t, u, v, prim = out[:, 0], out[:, 1], out[:, 2], out[:, 3].copy().view(np.int32)
@@ -217,9 +218,8 @@ def test_a_mesh_held_still_over_the_shutter_keeps_its_bits():
     d = box_moving(8)
     key = {"translate": [0.3, 0.1, 0.2], "scale": 0.6}
     d["animation"]["tracks"][0]["keys"] = [{"frame": 1, "value": key}, {"frame": 3, "value": key}]
-    d["shapes"].append(
-        {"type": "mesh", "vertices": [[-1, -1, 0], [1, -1, 0], [0, 1, 0.5]], "indices": [[0, 1, 2]], "transform": [{"translate": [0.6, 0.2, 0.5]}]}
-    )
+    tri = {"type": "mesh", "vertices": [[-1, -1, 0], [1, -1, 0], [0, 1, 0.5]], "indices": [[0, 1, 2]]}
+    d["shapes"].append({**tri, "transform": [{"translate": [0.6, 0.2, 0.5]}]})
     closed = {**d, "camera": {**d["camera"], "shutter": {"open": 0.0, "close": 0.0}}}
     assert np.array_equal(render(d), render(closed))
 
