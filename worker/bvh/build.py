@@ -159,9 +159,10 @@ def build_bvh(
     if moving_triangles is not None and len(moving_triangles):  # the static ones in the triangle tree, these in the sphere tree
         static_ids, pr = static_tree_input(len(tris), moving_triangles, pr)
         tree_tris = np.ascontiguousarray(tris[static_ids])
-        tree_sph = np.ascontiguousarray(np.concatenate([sph, moving_triangles.bounding_spheres()]))
+        moving_boxes = moving_triangles.boxes()
+        tree_sph = np.ascontiguousarray(np.concatenate([sph, MovingTriangles.bounding_spheres(moving_boxes)]))
         base = boxes if boxes is not None else sphere_boxes(sph)
-        boxes = np.ascontiguousarray(np.concatenate([base, np.concatenate(moving_triangles.boxes(), axis=1)]), np.float32)
+        boxes = np.ascontiguousarray(np.concatenate([base, np.concatenate(moving_boxes, axis=1)]), np.float32)
         specials.append(RecordLanes(len(sph) + np.arange(len(moving_triangles)), moving_triangles.records()))
     out = _build.build(
         tree_tris, tree_sph, packet_width, max_leaf, bins, max_depth, packet_cost, pr, min(small_tree, 8 * packet_width), n_threads, boxes

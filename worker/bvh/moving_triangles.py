@@ -43,16 +43,21 @@ class MovingTriangles:
         """(lo, hi), each (k, 3) float32: the union of the triangle's boxes at both ends, widened by a relative
         1e-6 of its size and position (the device's float32 interpolation of the vertices rounds within it)."""
         a, b = np.asarray(self.v0, np.float64), np.asarray(self.v1, np.float64)
-        both = np.concatenate([a, b], axis=1)  # (k, 6, 3)
-        lo, hi = both.min(axis=1), both.max(axis=1)
-        slack = 1e-6 * (np.abs(both).max(axis=(1, 2))[:, None] + (hi - lo).max(axis=1)[:, None])
+        corners = [a[:, 0], a[:, 1], a[:, 2], b[:, 0], b[:, 1], b[:, 2]]  # element-wise: no small-axis reductions
+        lo, hi = corners[0].copy(), corners[0].copy()
+        for c in corners[1:]:
+            np.minimum(lo, c, out=lo)
+            np.maximum(hi, c, out=hi)
+        size = np.maximum(np.abs(lo), np.abs(hi))
+        slack = 1e-6 * (np.maximum(np.maximum(size[:, 0], size[:, 1]), size[:, 2]) + np.max(hi - lo, axis=1))[:, None]
         lo, hi = lo - slack, hi + slack
         return np.nextafter(lo.astype(np.float32), np.float32(-np.inf)), np.nextafter(hi.astype(np.float32), np.float32(np.inf))
 
-    def bounding_spheres(self) -> np.ndarray:
-        """(k, 4) float32: a sphere around each box (centre, half diagonal), the builder's sphere input (its lanes are
-        then record lanes: only the box is used)."""
-        lo, hi = (x.astype(np.float64) for x in self.boxes())
+    @staticmethod
+    def bounding_spheres(boxes: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+        """(k, 4) float32: a sphere around each of the (lo, hi) ``boxes`` (centre, half diagonal), the builder's
+        sphere input (their lanes are then record lanes: only the boxes are used)."""
+        lo, hi = (x.astype(np.float64) for x in boxes)
         centre = 0.5 * (lo + hi)
         radius = 0.5 * np.linalg.norm(hi - lo, axis=1)
         return np.concatenate([centre, radius[:, None]], axis=1).astype(np.float32)
