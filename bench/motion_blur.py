@@ -1,6 +1,6 @@
 """The cost of motion blur: the same scene rendered with the shutter closed and open.
 
-``python -m bench.motion_blur [--triangles 100000] [--spheres 400] [--spp 16] [--size 128] [--rounds 2]``
+``python -m bench.motion_blur [--triangles 100000] [--spheres 400] [--spp 16] [--size 128] [--rounds 2] [--travel 0.2]``
 
 The scene: a static mesh of about ``--triangles`` triangles (a finely cut
 terrain-like sheet, the background) and ``--spheres`` spheres that move across
@@ -17,7 +17,8 @@ the path integrator in process (worker.render.render_frame), interleaved rounds:
   still's.
 
 * ``mstill`` and ``mesh``: the spheres held still and the ≥100k-triangle sheet moving
-  (a transform track: it slides by 0.2 and turns by 2 degrees over the shutter),
+  (a transform track: it slides by ``--travel`` (0.2, about 5.6 of its cells) and
+  turns by 10 × travel degrees over the shutter),
   with the shutter closed (the sheet sharp at frame 2) and open: every triangle of
   the sheet is a moving-triangle lane of the BVH's sphere tree, over the union of
   its boxes at the shutter's ends, intersected at each sample's time
@@ -52,10 +53,18 @@ def sheet(n_triangles: int) -> dict:
 
 
 def scene(
-    n_triangles: int, n_spheres: int, spp: int, size: int, shutter: tuple[float, float], pan: bool = False, mesh: bool = False
+    n_triangles: int,
+    n_spheres: int,
+    spp: int,
+    size: int,
+    shutter: tuple[float, float],
+    pan: bool = False,
+    mesh: bool = False,
+    travel: float = 0.2,
 ) -> dict:
     """The benchmark's scene: the spheres move (pan and mesh False), or they hold still and the camera pans
-    (pan True) or the sheet moves (mesh True)."""
+    (pan True) or the sheet moves (mesh True: it slides by ``travel`` and turns by 10 ``travel`` degrees over the
+    shutter)."""
     rng = np.random.default_rng(3)
     shapes = [sheet(n_triangles)]
     tracks = []
@@ -74,14 +83,14 @@ def scene(
             {"target": "camera.eye", "keys": [{"frame": 1, "value": [-0.6, 0, 8]}, {"frame": 3, "value": [0.6, 0.3, 7.6]}]},
             {"target": "camera.target", "keys": [{"frame": 1, "value": [-0.8, 0, 0]}, {"frame": 3, "value": [0.8, 0, 0]}]},
         ]
-    if mesh:  # 0.4 and 4 degrees about z over frames 1-3: 0.2 and 2 degrees over the shutter [1.5, 2.5]
-        s, c = np.sin(np.radians(1.0)), np.cos(np.radians(1.0))
+    if mesh:  # keys at frames 1 and 3: the shutter [1.5, 2.5] sees half of their difference
+        s, c = np.sin(np.radians(5.0 * travel)), np.cos(np.radians(5.0 * travel))
         tracks = [
             {
                 "target": "shapes[0].transform",
                 "keys": [
-                    {"frame": 1, "value": {"translate": [-0.2, 0, 0], "rotate": [0, 0, -s, c]}},
-                    {"frame": 3, "value": {"translate": [0.2, 0, 0], "rotate": [0, 0, s, c]}},
+                    {"frame": 1, "value": {"translate": [-travel, 0, 0], "rotate": [0, 0, -s, c]}},
+                    {"frame": 3, "value": {"translate": [travel, 0, 0], "rotate": [0, 0, s, c]}},
                 ],
             }
         ]
@@ -107,6 +116,7 @@ def main() -> None:
     ap.add_argument("--spp", type=int, default=16)
     ap.add_argument("--size", type=int, default=128)
     ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--travel", type=float, default=0.2, help="how far the sheet slides over the shutter (mesh cases)")
     a = ap.parse_args()
     cases = (
         ("still", (0.0, 0.0), False, False),
@@ -115,9 +125,9 @@ def main() -> None:
         ("mstill", (0.0, 0.0), False, True),
         ("mesh", (-0.5, 0.5), False, True),
     )
-    stills = {
-        name: scene_at(validate_scene(scene(a.triangles, a.spheres, a.spp, a.size, sh, pan, mesh)), 2) for name, sh, pan, mesh in cases
-    }
+    stills = {}
+    for name, sh, pan, mesh in cases:
+        stills[name] = scene_at(validate_scene(scene(a.triangles, a.spheres, a.spp, a.size, sh, pan, mesh, a.travel)), 2)
     builds: dict[str, float] = {}
     samples = a.size * a.size * a.spp
     print(f"{a.triangles} static triangles (about), {a.spheres} spheres, {a.size}x{a.size} at {a.spp} spp")
