@@ -114,7 +114,8 @@ class Camera(ContractModel):
     shutter: Shutter | None = Field(
         default=None,
         description="motion blur's shutter interval, in frames relative to each frame (docs/animation.md); "
-        "while it is open the camera and moving spheres blur (path integrator); moving meshes and other shapes are refused",
+        "while it is open the camera, moving spheres and moving triangle shapes blur (path integrator); "
+        "moving emitters and ellipsoids are refused",
     )
 
     @model_validator(mode="after")

@@ -153,8 +153,9 @@ def build_bvh(
         raise ValueError(f"threads must be in 1..{MAX_THREADS}")
     t0 = time.perf_counter()
     ell = ellipsoids if ellipsoids is not None and len(ellipsoids) else None
-    specials: list[Ellipsoids | MovingSpheres | RecordLanes] = [x for x in (ell, moving_spheres) if x is not None and len(x)]
-    boxes = sphere_boxes(sph, *specials) if specials else None  # type: ignore[arg-type]  # (no record lanes yet)
+    specials = [x for x in (ell, moving_spheres) if x is not None and len(x)]
+    boxes = sphere_boxes(sph, *specials) if specials else None
+    records: list[Ellipsoids | MovingSpheres | RecordLanes] = [*specials]  # the sphere tree's record lanes
     tree_tris, tree_sph, static_ids = tris, sph, None
     if moving_triangles is not None and len(moving_triangles):  # the static ones in the triangle tree, these in the sphere tree
         static_ids, pr = static_tree_input(len(tris), moving_triangles, pr)
@@ -163,7 +164,7 @@ def build_bvh(
         tree_sph = np.ascontiguousarray(np.concatenate([sph, MovingTriangles.bounding_spheres(moving_boxes)]))
         base = boxes if boxes is not None else sphere_boxes(sph)
         boxes = np.ascontiguousarray(np.concatenate([base, np.concatenate(moving_boxes, axis=1)]), np.float32)
-        specials.append(RecordLanes(len(sph) + np.arange(len(moving_triangles)), moving_triangles.records()))
+        records.append(RecordLanes(len(sph) + np.arange(len(moving_triangles)), moving_triangles.records()))
     out = _build.build(
         tree_tris, tree_sph, packet_width, max_leaf, bins, max_depth, packet_cost, pr, min(small_tree, 8 * packet_width), n_threads, boxes
     )
@@ -172,8 +173,8 @@ def build_bvh(
     root = int(out.pop("root"))
     if static_ids is not None:
         prims = restore_triangle_ids(nodes, prims, root, packet_width, static_ids)
-    if specials:
-        prims = mark_ellipsoid_lanes(nodes, prims, root, packet_width, *specials)
+    if records:
+        prims = mark_ellipsoid_lanes(nodes, prims, root, packet_width, *records)
     seconds = time.perf_counter() - t0
     if out["max_wide_depth"] > MAX_WIDE_DEPTH:  # cannot happen with max_depth <= 38
         raise RuntimeError(f"BVH too deep for the traversal stack: {out['max_wide_depth']}")
