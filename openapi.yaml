@@ -4196,7 +4196,8 @@ components:
           - type: 'null'
           default: null
           description: motion blur's shutter interval, in frames relative to each frame (docs/animation.md); while it is open
-            the camera and moving spheres blur (path integrator); moving meshes and other shapes are refused
+            the camera, moving spheres and moving triangle shapes blur (path integrator); moving emitters and ellipsoids are
+            refused
       required:
       - eye
       - target
