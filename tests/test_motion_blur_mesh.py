@@ -233,3 +233,14 @@ def test_moving_rectangles_and_quads_are_accepted_and_emitting_ones_refused(shap
     with pytest.raises(SceneError) as e:
         validate_scene(d)
     assert any(f"shapes[0].transform: at frame 1 an emitting {shape['type']} moves" in m for m in e.value.messages), e.value.messages
+
+
+def test_packet_and_per_lane_traversals_render_a_moving_box_alike():
+    """The path tracer's two ways of tracing (integrators/packet_trace.cl's packet traversal and the core's
+    per-ray one) meet the moving triangles' record lanes alike."""
+    from tests.test_path_packets import assert_same_image, render_with
+
+    sc = scene_at(validate_scene(box_moving(8)), FRAME)
+    packets, per_lane = render_with(sc, packet_mode=True), render_with(sc, packet_mode=False)
+    assert_same_image(packets, per_lane)
+    assert not np.array_equal(packets, render_with(scene_at(validate_scene(box_moving(8, shutter=(0.0, 0.0))), FRAME), packet_mode=True))
