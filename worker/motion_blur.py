@@ -22,26 +22,47 @@ scale that change linearly, a rotation taken by its chord). What else might move
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 
 from service.scene import Scene
 from service.scene.camera import Camera
 from service.scene.shapes import Sphere
 from service.scene.timeline import scene_at_time, shutter_open
-from service.scene.transforms import transform_points
 
 from .bvh.ellipsoids import MovingSpheres
 from .bvh.moving_triangles import MovingTriangles
 
+Ends = tuple[Scene, Scene] | None
 
-def moving_spheres(scene: Scene) -> MovingSpheres:
-    """The spheres of the scene (indices among its spheres, in shape order) that move while the shutter is open."""
+
+def shutter_ends(scene: Scene) -> Ends:
+    """The frame's scene at its shutter's open and close (`scene_at_time`), or None when the shutter is closed or
+    nothing is animated. Each evaluation re-validates every animated object (a 100k-vertex mesh: ~0.1 s), so the
+    compile evaluates them once and hands them to `moving_spheres`, `moving_triangles` and `camera_motion`."""
     if not shutter_open(scene) or scene.animation is None or not scene.animation.tracks:
-        return MovingSpheres.none()
+        return None
     shutter = scene.camera.shutter
     assert shutter is not None
     k = scene.animation.start
-    at_open, at_close = scene_at_time(scene, k + shutter.open), scene_at_time(scene, k + shutter.close)
+    return scene_at_time(scene, k + shutter.open), scene_at_time(scene, k + shutter.close)
+
+
+def _ends(scene: Scene, ends: Ends | Literal[False]) -> Ends:
+    """``ends`` if given (False: not evaluated yet)."""
+    if ends is False:
+        return shutter_ends(scene)
+    return ends
+
+
+def moving_spheres(scene: Scene, ends: Ends | Literal[False] = False) -> MovingSpheres:
+    """The spheres of the scene (indices among its spheres, in shape order) that move while the shutter is open.
+    ``ends``: `shutter_ends(scene)` if already evaluated."""
+    both = _ends(scene, ends)
+    if both is None:
+        return MovingSpheres.none()
+    at_open, at_close = both
     index, c0, r0, c1, r1 = [], [], [], [], []
     n = 0
     for s0, s1 in zip(at_open.shapes, at_close.shapes, strict=True):
@@ -60,17 +81,17 @@ def moving_spheres(scene: Scene) -> MovingSpheres:
     return MovingSpheres(np.asarray(index, np.int64), np.asarray(c0), np.asarray(r0), np.asarray(c1), np.asarray(r1))
 
 
-def moving_triangles(scene: Scene, triangles: np.ndarray, shape_of_triangle: np.ndarray | None) -> MovingTriangles:
+def moving_triangles(
+    scene: Scene, triangles: np.ndarray, shape_of_triangle: np.ndarray | None, ends: Ends | Literal[False] = False
+) -> MovingTriangles:
     """The triangles (indices into the compiled frame's ``triangles``, whose shapes ``shape_of_triangle`` names)
     whose shape's transform differs between the shutter's open and close, with their vertices at both ends: the
     frame's world vertices carried by M_end M_frame^-1 (float64), so a tessellated or flipped shape moves exactly
-    the triangles the frame renders."""
-    if not shutter_open(scene) or scene.animation is None or not scene.animation.tracks or shape_of_triangle is None:
+    the triangles the frame renders. ``ends``: `shutter_ends(scene)` if already evaluated."""
+    both = _ends(scene, ends) if shape_of_triangle is not None else None
+    if both is None or shape_of_triangle is None:
         return MovingTriangles.none()
-    shutter = scene.camera.shutter
-    assert shutter is not None
-    k = scene.animation.start
-    at_open, at_close = scene_at_time(scene, k + shutter.open), scene_at_time(scene, k + shutter.close)
+    at_open, at_close = both
     owner = np.asarray(shape_of_triangle)
     index, v0, v1 = [], [], []
     for si, (shape, s0, s1) in enumerate(zip(scene.shapes, at_open.shapes, at_close.shapes, strict=True)):
@@ -85,11 +106,17 @@ def moving_triangles(scene: Scene, triangles: np.ndarray, shape_of_triangle: np.
         to_frame = np.linalg.inv(shape.matrix())
         world = np.asarray(triangles, np.float64)[mine].reshape(-1, 3)
         index.append(mine)
-        v0.append(transform_points(m0 @ to_frame, world).reshape(-1, 3, 3))
-        v1.append(transform_points(m1 @ to_frame, world).reshape(-1, 3, 3))
+        v0.append(_affine(m0 @ to_frame, world).reshape(-1, 3, 3))
+        v1.append(_affine(m1 @ to_frame, world).reshape(-1, 3, 3))
     if not index:
         return MovingTriangles.none()
     return MovingTriangles(np.concatenate(index).astype(np.int64), np.concatenate(v0), np.concatenate(v1))
+
+
+def _affine(m: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """transform_points(m, p) by columns: element-wise, where a (n, 3) @ (3, 3) product goes through BLAS, whose
+    threads made it ~10x slower on a loaded machine (0.5 s for 300k points)."""
+    return p[:, 0:1] * m[:3, 0] + p[:, 1:2] * m[:3, 1] + p[:, 2:3] * m[:3, 2] + m[:3, 3]
 
 
 def _camera_end(cam: Camera, aspect: float) -> dict[str, np.ndarray]:
@@ -105,18 +132,16 @@ def _camera_end(cam: Camera, aspect: float) -> dict[str, np.ndarray]:
     }
 
 
-def camera_motion(scene: Scene) -> dict:
+def camera_motion(scene: Scene, ends: Ends | Literal[False] = False) -> dict:
     """The camera's motion over the open shutter (CAMERA_PARAMS' cam_moving and its ends, by name without the
     ``cam_`` prefix): moving 0 and zero vectors when the shutter is closed or the camera holds still, so a
-    still camera runs the kernels' static camera path."""
+    still camera runs the kernels' static camera path. ``ends``: `shutter_ends(scene)` if already evaluated."""
     zero = np.zeros(4, np.float32)
     still = {"moving": np.int32(0), **{f"{v}{end}": zero for end in "01" for v in ("eye", "target", "uphint")}}
-    if not shutter_open(scene) or scene.animation is None or not scene.animation.tracks:
+    both = _ends(scene, ends)
+    if both is None:
         return still
-    shutter = scene.camera.shutter
-    assert shutter is not None
-    k = scene.animation.start
-    c0, c1 = scene_at_time(scene, k + shutter.open).camera, scene_at_time(scene, k + shutter.close).camera
+    c0, c1 = both[0].camera, both[1].camera
     if c0.model_dump(exclude={"shutter"}) == c1.model_dump(exclude={"shutter"}):
         return still
     aspect = scene.film.width / scene.film.height

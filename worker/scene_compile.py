@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -48,7 +49,7 @@ from .bvh.ellipsoids import Ellipsoids, MovingSpheres
 from .bvh.moving_triangles import MovingTriangles
 from .fresnel_diffuse import diffuse_fresnel_reflectance
 from .geometry import find_parallelograms
-from .motion_blur import camera_motion, moving_spheres, moving_triangles
+from .motion_blur import Ends, camera_motion, moving_spheres, moving_triangles, shutter_ends
 from .surface_maps import link_maps, maps_record, needs_tangents
 from .tangents import transform_tangents, vertex_tangents
 from .tessellation import needs_tessellation, tessellate_shape
@@ -518,7 +519,8 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
         emissions_a[:, :3] = emissions
         emissions_a[:, 3] = emission_textures
 
-    moving = moving_spheres(scene)
+    ends = shutter_ends(scene)  # the scene at the shutter's open and close, once: motion blur's inputs
+    moving = moving_spheres(scene, ends)
     if len(moving):  # their normals come with the hit (at the ray's time), as an ellipsoid's
         sphere_info_a[moving.index, 3] |= PRIM_FLAG_ELLIPSOID
     envmap = environment_image(scene, assets, max_texture_texels)
@@ -563,7 +565,7 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
         lane_tables=lane_tables(triangles, spheres_a, lights, light_table, materials_a),
         env_light=env,
         envmap=envmap,
-        camera=camera_vectors(scene),
+        camera=camera_vectors(scene, ends),
         shape_of_triangle=owner,
         parallelograms=pairs,
         material_maps=np.asarray(maps, np.float32).reshape(-1, 4, 4),
@@ -571,7 +573,7 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
         tangent_rows=tangent_rows,
         alpha_masks=alpha_mask_buffer(models, tri_info[:, 0], tri_uvs, spheres_a, sphere_info_a[:, 0], assets),
         moving_spheres=moving,
-        moving_triangles=moving_triangles(scene, triangles, owner),
+        moving_triangles=moving_triangles(scene, triangles, owner, ends),
         ellipsoids=Ellipsoids(
             np.asarray(ell_index, np.int64), np.asarray(ell_centre).reshape(-1, 3), np.asarray(ell_matrix).reshape(-1, 3, 3)
         ),
@@ -717,11 +719,12 @@ def _bounds(triangles: np.ndarray, spheres: np.ndarray) -> tuple[np.ndarray, np.
     return lo, hi
 
 
-def camera_vectors(scene: Scene) -> dict:
+def camera_vectors(scene: Scene, ends: Ends | Literal[False] = False) -> dict:
     """The camera's kernel arguments (CAMERA_PARAMS; kernels/camera/camera.cl): the pinhole
     frame (right and up scaled by aspect tan(fov_y/2) and tan(fov_y/2), forward unit) for
     perspective and thin-lens cameras, the film's half extents in world units for an
-    orthographic one; its type code and lens (aperture radius, focus distance)."""
+    orthographic one; its type code and lens (aperture radius, focus distance); its motion over
+    the shutter (``ends``: worker.motion_blur.shutter_ends(scene) if already evaluated)."""
     cam, film = scene.camera, scene.film
     right, up, back = cam.basis()
     aspect = film.width / film.height
@@ -743,5 +746,5 @@ def camera_vectors(scene: Scene) -> dict:
         "forward": f4(-back),
         "type": CAMERA_CODES[f"CAMERA_{cam.type.upper()}"],
         "lens": np.array(lens, np.float32),
-        "motion": camera_motion(scene),
+        "motion": camera_motion(scene, ends),
     }
