@@ -145,5 +145,5 @@ def camera_motion(scene: Scene, ends: Ends | Literal[False] = False) -> dict:
     if c0.model_dump(exclude={"shutter"}) == c1.model_dump(exclude={"shutter"}):
         return still
     aspect = scene.film.width / scene.film.height
-    ends = {f"{v}{end}": x for end, cam in (("0", c0), ("1", c1)) for v, x in _camera_end(cam, aspect).items()}
-    return {"moving": np.int32(1), **ends}
+    inputs = {f"{v}{end}": x for end, cam in (("0", c0), ("1", c1)) for v, x in _camera_end(cam, aspect).items()}
+    return {"moving": np.int32(1), **inputs}
