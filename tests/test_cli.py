@@ -1,4 +1,9 @@
-"""The clfarm CLI as a user runs it (subprocesses), against real farms."""
+"""The clfarm CLI as a user runs it, against real farms.
+
+Process behaviour (the temporary farm of `clfarm render`, `clfarm up` and Ctrl-C) runs the real
+command as a subprocess; the CLI's own logic (arguments, messages, exit codes, the client
+commands) runs in this process (tests/inprocess_cli.py), which spares a Python start-up per command.
+"""
 
 from __future__ import annotations
 
@@ -12,6 +17,7 @@ import time
 import httpx
 import pytest
 from farm_fixtures import REPO, assert_same_image, render_in_process, shared_farm, slow_spp, tiny_scene  # noqa: F401
+from inprocess_cli import clfarm_in_process
 
 from service.localfarm import free_port, python_env
 
@@ -80,17 +86,17 @@ def test_render_with_nothing_running_uses_a_temporary_farm(scene_file, tmp_path)
 def test_render_in_process(scene_file, tmp_path):
     out = tmp_path / "out.exr"
     cache = tmp_path / "bvh-cache"
-    env = clean_env(CLFARM_PREPARED_CACHE_DIR=str(cache))
-    r = clfarm("render", scene_file, "-o", out, "--in-process", "--spp", 8, env=env)
-    assert r.returncode == 0, r.stderr
+    env = {"CLFARM_PREPARED_CACHE_DIR": str(cache)}
+    r = clfarm_in_process("render", scene_file, "-o", out, "--in-process", "--spp", 8, env=env)
+    assert r.exit_code == 0, r.stderr
     assert_same_image(out, reference(scene_file))
     # The BVH it built is kept: rendering the scene again fetches (and refreshes) it, same image.
     (blob,) = cache.iterdir()
     stamp = blob.stat().st_mtime_ns
     time.sleep(0.02)
     again = tmp_path / "again.exr"
-    r = clfarm("render", scene_file, "-o", again, "--in-process", "--spp", 8, env=env)
-    assert r.returncode == 0, r.stderr
+    r = clfarm_in_process("render", scene_file, "-o", again, "--in-process", "--spp", 8, env=env)
+    assert r.exit_code == 0, r.stderr
     assert [p.name for p in cache.iterdir()] == [blob.name] and blob.stat().st_mtime_ns > stamp
     assert_same_image(again, reference(scene_file))
 
@@ -100,13 +106,13 @@ def test_a_bad_scene_prints_the_field_and_exits_2_without_a_traceback(tmp_path):
     scene["shapes"][0]["material"] = {"type": "dielectric", "ior": 0.9}
     path = tmp_path / "bad.json"
     path.write_text(json.dumps(scene))
-    r = clfarm("render", path, "-o", tmp_path / "x.exr")
-    assert r.returncode == 2
+    r = clfarm_in_process("render", path, "-o", tmp_path / "x.exr")  # it raises on a traceback
+    assert r.exit_code == 2
     assert "shapes[0].material.ior: must be > 1" in r.stderr
     assert "Traceback" not in r.stderr + r.stdout
     assert not (tmp_path / "x.exr").exists()
-    missing = clfarm("render", tmp_path / "nope.json", "-o", tmp_path / "x.exr")
-    assert missing.returncode == 2 and "Traceback" not in missing.stderr
+    missing = clfarm_in_process("render", tmp_path / "nope.json", "-o", tmp_path / "x.exr")
+    assert missing.exit_code == 2 and "Traceback" not in missing.stderr
 
 
 def test_a_file_the_scene_names_that_is_missing_or_unreadable_is_named(tmp_path):
@@ -114,49 +120,53 @@ def test_a_file_the_scene_names_that_is_missing_or_unreadable_is_named(tmp_path)
     scene["shapes"][1]["material"] = {"type": "diffuse", "reflectance": {"type": "image", "file": "floor.png"}}
     path = tmp_path / "scene.json"
     path.write_text(json.dumps(scene))
-    r = clfarm("render", path, "-o", tmp_path / "x.exr", "--in-process")
-    assert r.returncode == 2 and "Traceback" not in r.stderr + r.stdout
+    r = clfarm_in_process("render", path, "-o", tmp_path / "x.exr", "--in-process")
+    assert r.exit_code == 2 and "Traceback" not in r.stderr + r.stdout
     assert "shapes[1].material.reflectance.file: cannot read" in " ".join(r.stderr.split()), r.stderr
     (tmp_path / "floor.png").write_bytes(b"not a png")
-    r = clfarm("render", path, "-o", tmp_path / "x.exr", "--in-process")
-    assert r.returncode == 2 and "Traceback" not in r.stderr + r.stdout
+    r = clfarm_in_process("render", path, "-o", tmp_path / "x.exr", "--in-process")
+    assert r.exit_code == 2 and "Traceback" not in r.stderr + r.stdout
     assert "not a readable image" in r.stderr, r.stderr
     assert not (tmp_path / "x.exr").exists()
 
 
 def test_client_commands_against_a_running_farm(shared_farm, scene_file, tmp_path):
-    env = clean_env(CLFARM_URL=shared_farm.url)
-    sub = clfarm("submit", scene_file, "--priority", 70, "--wait", env=env)
-    assert sub.returncode == 0, sub.stderr
+    env = {"CLFARM_URL": shared_farm.url}
+
+    def cli(*args):
+        return clfarm_in_process(*args, env=env)
+
+    sub = cli("submit", scene_file, "--priority", 70, "--wait")
+    assert sub.exit_code == 0, sub.stderr
     jid = sub.stdout.strip().splitlines()[0]
-    st = clfarm("status", jid, env=env)
-    assert st.returncode == 0 and "done" in st.stdout and "tiles 4/4" in st.stdout
-    listing = clfarm("status", "--json", env=env)
+    st = cli("status", jid)
+    assert st.exit_code == 0 and "done" in st.stdout and "tiles 4/4" in st.stdout
+    listing = cli("status", "--json")
     assert jid in [j["id"] for j in json.loads(listing.stdout)["jobs"]]
     out = tmp_path / "fetched.exr"
-    assert clfarm("fetch", jid, "-o", out, env=env).returncode == 0
+    assert cli("fetch", jid, "-o", out).exit_code == 0
     assert_same_image(out, reference(scene_file))
-    workers = clfarm("workers", "--json", env=env)
+    workers = cli("workers", "--json")
     assert len([w for w in json.loads(workers.stdout) if w["alive"]]) == 2
-    again = clfarm("submit", scene_file, "--client-token", "cli-1", env=env).stdout.strip()
-    assert clfarm("submit", scene_file, "--client-token", "cli-1", env=env).stdout.strip() == again
+    again = cli("submit", scene_file, "--client-token", "cli-1").stdout.strip()
+    assert cli("submit", scene_file, "--client-token", "cli-1").stdout.strip() == again
     slow = tmp_path / "slow.json"
     slow.write_text(json.dumps(tiny_scene(width=64, height=64, spp=slow_spp(4.0))))
-    sid = clfarm("submit", slow, env=env).stdout.strip()
-    c = clfarm("cancel", sid, env=env)
-    assert c.returncode == 0 and "cancelled" in c.stdout
-    assert clfarm("cancel", sid, env=env).returncode == 2, "a second cancel is a conflict"
-    w = clfarm("watch", sid, env=env)
-    assert w.returncode == 1 and "cancelled" in w.stderr
-    rt = clfarm("retry", sid, env=env)
-    assert rt.returncode == 0 and ("queued" in rt.stdout or "running" in rt.stdout)
-    clfarm("cancel", sid, env=env)
-    assert clfarm("status", "ffffffffffff", env=env).returncode == 2
+    sid = cli("submit", slow).stdout.strip()
+    c = cli("cancel", sid)
+    assert c.exit_code == 0 and "cancelled" in c.stdout
+    assert cli("cancel", sid).exit_code == 2, "a second cancel is a conflict"
+    w = cli("watch", sid)
+    assert w.exit_code == 1 and "cancelled" in w.stderr
+    rt = cli("retry", sid)
+    assert rt.exit_code == 0 and ("queued" in rt.stdout or "running" in rt.stdout)
+    cli("cancel", sid)
+    assert cli("status", "ffffffffffff").exit_code == 2
 
 
 def test_no_farm_configured_is_a_clear_error():
-    r = clfarm("status")
-    assert r.returncode == 3 and "CLFARM_URL" in r.stderr
+    r = clfarm_in_process("status")
+    assert r.exit_code == 3 and "CLFARM_URL" in r.stderr
 
 
 def test_up_runs_the_farm_and_ctrl_c_stops_all_of_it(tmp_path, scene_file):
@@ -179,8 +189,9 @@ def test_up_runs_the_farm_and_ctrl_c_stops_all_of_it(tmp_path, scene_file):
                 pass
             assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read() if proc.poll() is not None else ""
             time.sleep(0.1)
-        r = clfarm("render", scene_file, "-o", tmp_path / "up.exr", env=clean_env(CLFARM_URL=url))
-        assert r.returncode == 0, r.stderr
+        # The render itself in this process: what is tested here is `up`'s farm, which it uses.
+        r = clfarm_in_process("render", scene_file, "-o", tmp_path / "up.exr", env={"CLFARM_URL": url})
+        assert r.exit_code == 0, r.stderr
         assert "temporary" not in r.stderr, "a configured farm is used, not a temporary one"
         assert (tmp_path / "data" / "redis" / "appendonly.aof").exists() or (tmp_path / "data" / "redis" / "appendonlydir").exists()
     finally:
@@ -198,22 +209,27 @@ def test_help_shows_every_options_environment_variable_and_default():
     """Issue 10 §4: rich markup used to swallow the hand-written ``[env CLFARM_URL]`` and ``[default 8000]``."""
     from service.settings import Settings
 
-    top = " ".join(clfarm("--help").stdout.split())
+    def help_text(*command: str) -> str:
+        r = clfarm_in_process(*command, "--help")
+        assert r.exit_code == 0, r.stderr
+        return r.stdout
+
+    top = " ".join(help_text().split())
     for var in ("CLFARM_URL", "CLFARM_REDIS_URL", "CLFARM_TOKEN", "CLFARM_DATA"):
         assert var in top, top
     assert str(Settings().data) in top, "the storage directory's default"
     assert "--version" in top
-    serve = " ".join(clfarm("serve", "--help").stdout.split())
+    serve = " ".join(help_text("serve").split())
     assert "CLFARM_HOST" in serve and "CLFARM_PORT" in serve and "127.0.0.1" in serve and "8000" in serve, serve
     assert "--fd" not in serve, "the socket hand-over is internal"
-    up = " ".join(clfarm("up", "--help").stdout.split())
+    up = " ".join(help_text("up").split())
     assert "CLFARM_WORKERS" in up and "CLFARM_PORT" in up and "default: (1)" in up.replace("[", "").replace("]", ""), up
     for command in ("submit", "render"):
-        assert "--allow-outside-files" in clfarm(command, "--help").stdout
+        assert "--allow-outside-files" in help_text(command)
 
 
 def test_version_prints_the_package_version():
     from service import __version__
 
-    r = clfarm("--version")
-    assert r.returncode == 0 and r.stdout.strip() == f"clfarm {__version__}"
+    r = clfarm_in_process("--version")
+    assert r.exit_code == 0 and r.stdout.strip() == f"clfarm {__version__}"
