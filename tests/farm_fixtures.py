@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+import socket
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -17,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from service.client import FarmClient
+from service.client import FarmClient, FarmError
 from service.localfarm import LocalFarm
 from service.redis_server import PrivateRedis
 from service.settings import Settings
@@ -47,9 +48,12 @@ def tiny_scene(width: int = 32, height: int = 32, tile: int = 16, spp: int = 8, 
 class TestFarm(LocalFarm):
     """A LocalFarm with a client and waiting helpers."""
 
+    __test__ = False  # not a test class, where a test module imports it
     client: FarmClient
+    worker_ids: list[str]
 
     def start(self, timeout: float = 60.0) -> TestFarm:
+        self.worker_ids = []
         super().start(timeout)
         self.client = FarmClient(self.url, self.settings.token)  # the client token, when the farm has one
         return self
@@ -81,6 +85,42 @@ class TestFarm(LocalFarm):
             if time.monotonic() > deadline:
                 raise AssertionError(f"{len(alive)} of {n} workers registered:\n" + self.log_tail("worker0"))
             time.sleep(0.05)
+
+    def add_worker(self, module: str = "service.cli", args: tuple[str, ...] = ("worker",), **env: str):
+        """LocalFarm's, and the worker's id is kept in ``worker_ids`` (same index as ``workers``)."""
+        env.setdefault("CLFARM_WORKER_ID", f"{socket.gethostname()}-local{len(self.workers)}-{os.getpid()}")  # LocalFarm's default
+        self.worker_ids.append(env["CLFARM_WORKER_ID"])
+        return super().add_worker(module, args, **env)
+
+    def log_name(self, proc) -> str:
+        """The log (``log_tail`` name) of a worker process this farm started."""
+        return f"worker{self.workers.index(proc)}"
+
+    @contextlib.contextmanager
+    def own_workers(self, timeout: float = 30.0) -> Iterator[TestFarm]:
+        """One test's use of a farm that several tests share (a module-scoped farm started with no
+        workers): the workers it adds are stopped when it ends (SIGTERM: they give back their tiles
+        and deregister), its unfinished jobs are cancelled, and the end waits until no worker reads
+        alive (one killed with -9 does until its heartbeat lapses), so the next test starts on an
+        idle farm with no workers, as on a fresh one, without paying for the farm's start-up."""
+        first = len(self.workers)
+        try:
+            yield self
+        finally:
+            mine = self.workers[first:]
+            for w in mine:
+                if w.poll() is None:
+                    w.send_signal(signal.SIGTERM)
+            for w in mine:
+                self._terminate(w, 15.0)
+            for job in self.client.jobs()["jobs"]:
+                if job["state"] not in TERMINAL:
+                    with contextlib.suppress(FarmError):  # it ended meanwhile
+                        self.client.cancel(job["id"])
+            deadline = time.monotonic() + timeout
+            while any(w["alive"] for w in self.client.workers()):
+                assert time.monotonic() < deadline, f"workers still alive {timeout} s after the test: {self.client.workers()}"
+                time.sleep(0.05)
 
     def replace_first_worker(self) -> None:
         """SIGTERM worker 0 (it releases its tile and exits) and start a healthy one."""

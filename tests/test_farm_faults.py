@@ -1,6 +1,10 @@
 """The farm keeps its promises when things break: a worker killed with -9 mid-tile,
 Redis restarted mid-job (AOF on), the API restarted mid-job, SIGTERM, failing tiles.
-Real redis-server, real uvicorn, real worker processes, real kernels."""
+Real redis-server, real uvicorn, real worker processes, real kernels.
+
+The tests share three farms, one per lease (1, 2 and 3 s), started with no workers: each test
+starts the workers it needs, which are stopped when it ends (`TestFarm.own_workers`), so a
+test sees an idle farm with no workers, as a fresh one, without paying for its start-up."""
 
 from __future__ import annotations
 
@@ -8,13 +12,55 @@ import os
 import signal
 import threading
 import time
+from collections.abc import Iterator
 
 import pytest
-from farm_fixtures import REPO, TESTS, assert_same_image, farm_factory, render_in_process, slow_spp, tiny_scene  # noqa: F401
+from farm_fixtures import REPO, TESTS, TestFarm, assert_same_image, render_in_process, slow_spp, start_farm, tiny_scene
 
 from service.client import FarmClient
 
 FAULTY_ENV = {"PYTHONPATH": f"{TESTS}{os.pathsep}{REPO}"}
+
+
+def _farm_of_lease(tmp_path_factory, lease: float) -> Iterator[TestFarm]:
+    with start_farm(tmp_path_factory.mktemp(f"lease{lease:g}"), workers=0, lease=lease) as farm:
+        yield farm
+
+
+@pytest.fixture(scope="module")
+def _lease1_farm(tmp_path_factory):
+    yield from _farm_of_lease(tmp_path_factory, 1.0)
+
+
+@pytest.fixture(scope="module")
+def _lease2_farm(tmp_path_factory):
+    yield from _farm_of_lease(tmp_path_factory, 2.0)
+
+
+@pytest.fixture(scope="module")
+def _lease3_farm(tmp_path_factory):
+    yield from _farm_of_lease(tmp_path_factory, 3.0)
+
+
+@pytest.fixture
+def lease1(_lease1_farm) -> Iterator[TestFarm]:
+    """The farm with a 1 s lease, no workers but the test's own."""
+    with _lease1_farm.own_workers() as farm:
+        yield farm
+
+
+@pytest.fixture
+def lease2(_lease2_farm) -> Iterator[TestFarm]:
+    """The farm with a 2 s lease, no workers but the test's own."""
+    with _lease2_farm.own_workers() as farm:
+        yield farm
+
+
+@pytest.fixture
+def lease3(_lease3_farm) -> Iterator[TestFarm]:
+    """The farm with a 3 s lease, no workers but the test's own."""
+    with _lease3_farm.own_workers() as farm:
+        yield farm
 
 
 def slow() -> dict:
@@ -39,16 +85,17 @@ def wait_rendering(farm, job_id: str, worker: str | None = None, timeout: float 
     raise AssertionError("no tile started rendering")
 
 
-def test_kill_9_of_a_worker_mid_tile_and_the_image_is_still_right(farm_factory, slow_reference, tmp_path):
+def test_kill_9_of_a_worker_mid_tile_and_the_image_is_still_right(lease2, slow_reference, tmp_path):
     scene, reference = slow_reference
-    farm = farm_factory(workers=1, lease=1.5)
-    victim_id = farm.wait_workers(1)[0]["id"]
+    farm = lease2
+    victim = farm.add_worker(CLFARM_WORKER_ID="victim")
     farm.add_worker()
     farm.wait_workers(2)
+    victim_id = "victim"
     jid = farm.client.submit(scene)["id"]
     tile = wait_rendering(farm, jid, worker=victim_id)
-    os.kill(farm.workers[0].pid, signal.SIGKILL)
-    farm.workers[0].wait()
+    os.kill(victim.pid, signal.SIGKILL)
+    victim.wait()
     job = farm.wait_job(jid, timeout=60)
     assert job["state"] == "done", job
     taken = job["tiles"][tile["index"]]
@@ -58,9 +105,10 @@ def test_kill_9_of_a_worker_mid_tile_and_the_image_is_still_right(farm_factory, 
     assert_same_image(tmp_path / "out.exr", reference)
 
 
-def test_redis_restart_mid_job(farm_factory, slow_reference, tmp_path):
+def test_redis_restart_mid_job(lease3, slow_reference, tmp_path):
     scene, reference = slow_reference
-    farm = farm_factory(workers=1, lease=3.0)
+    farm = lease3
+    farm.add_worker()
     farm.wait_workers(1)
     jid = farm.client.submit(scene)["id"]
     wait_rendering(farm, jid)
@@ -73,9 +121,10 @@ def test_redis_restart_mid_job(farm_factory, slow_reference, tmp_path):
     assert_same_image(tmp_path / "out.exr", reference)
 
 
-def test_api_restart_mid_job(farm_factory, slow_reference, tmp_path):
+def test_api_restart_mid_job(lease3, slow_reference, tmp_path):
     scene, reference = slow_reference
-    farm = farm_factory(workers=1, lease=3.0)
+    farm = lease3
+    farm.add_worker()
     farm.wait_workers(1)
     jid = farm.client.submit(scene)["id"]
     wait_rendering(farm, jid)
@@ -88,13 +137,14 @@ def test_api_restart_mid_job(farm_factory, slow_reference, tmp_path):
     assert_same_image(tmp_path / "out.exr", reference)
 
 
-def test_api_down_longer_than_the_lease_loses_nothing(farm_factory, tmp_path):
+def test_api_down_longer_than_the_lease_loses_nothing(lease1, tmp_path):
     # The worker renders on while its upload waits for the API; every task it holds
     # (the one uploading, the one rendered behind it) keeps its lease, so nothing is
     # taken over, and every tile arrives once the API is back.
     scene = tiny_scene(width=48, height=16, tile=16, spp=slow_spp(0.3), seed=6)
     reference = render_in_process(scene)
-    farm = farm_factory(workers=1, lease=1.0)
+    farm = lease1
+    farm.add_worker()
     farm.wait_workers(1)
     jid = farm.client.submit(scene)["id"]
     wait_rendering(farm, jid)
@@ -108,8 +158,9 @@ def test_api_down_longer_than_the_lease_loses_nothing(farm_factory, tmp_path):
     assert_same_image(tmp_path / "out.exr", reference)
 
 
-def test_cancel_reaches_a_rendering_worker_within_a_second_and_frees_it(farm_factory):
-    farm = farm_factory(workers=1, lease=2.0)
+def test_cancel_reaches_a_rendering_worker_within_a_second_and_frees_it(lease2):
+    farm = lease2
+    farm.add_worker()
     wid = farm.wait_workers(1)[0]["id"]
     jid = farm.client.submit(tiny_scene(width=64, height=64, spp=slow_spp(4.0)))["id"]
     wait_rendering(farm, jid)
@@ -129,16 +180,18 @@ def test_cancel_reaches_a_rendering_worker_within_a_second_and_frees_it(farm_fac
     assert farm.wait_job(nxt, timeout=30)["state"] == "done", "the freed worker takes other jobs"
 
 
-def test_sigterm_releases_the_current_tile_and_exits(farm_factory, slow_reference, tmp_path):
+def test_sigterm_releases_the_current_tile_and_exits(lease3, slow_reference, tmp_path):
     scene, reference = slow_reference
-    farm = farm_factory(workers=0, lease=30.0)  # a long lease: only the release can hand the tile on quickly
+    # The lease (3 s) outlasts the checks of the released tile: only the release can have queued it
+    # (an expiry charges the start: attempts 1, then 2 when it is rendered again).
+    farm = lease3
     # Its render cannot finish before the signal: one pass done, then it waits to be stopped.
-    farm.add_worker(module="faulty_worker", FAULTY_TILES="", FAULTY_BLOCK_TILES="all", **FAULTY_ENV)
+    blocked = farm.add_worker(module="faulty_worker", FAULTY_TILES="", FAULTY_BLOCK_TILES="all", **FAULTY_ENV)
     first = farm.wait_workers(1)[0]["id"]
     jid = farm.client.submit(scene)["id"]
     tile = wait_rendering(farm, jid, worker=first)
-    farm.workers[0].send_signal(signal.SIGTERM)
-    assert farm.workers[0].wait(timeout=10) == 0
+    blocked.send_signal(signal.SIGTERM)
+    assert blocked.wait(timeout=10) == 0
     assert first not in [w["id"] for w in farm.client.workers()], "a stopped worker deregisters"
     released = farm.client.job(jid)["tiles"][tile["index"]]
     assert released["state"] == "queued" and released["attempts"] == 0
@@ -149,9 +202,9 @@ def test_sigterm_releases_the_current_tile_and_exits(farm_factory, slow_referenc
     assert_same_image(tmp_path / "out.exr", reference)
 
 
-def test_failing_tiles_fail_the_job_with_error_and_log_then_retry_completes(farm_factory, tmp_path):
-    farm = farm_factory(workers=0, lease=2.0)
-    farm.add_worker(module="faulty_worker", FAULTY_TILES="all", **FAULTY_ENV)
+def test_failing_tiles_fail_the_job_with_error_and_log_then_retry_completes(lease2, tmp_path):
+    farm = lease2
+    faulty = farm.add_worker(module="faulty_worker", FAULTY_TILES="all", **FAULTY_ENV)
     farm.wait_workers(1)
     scene = tiny_scene(spp=4)
     jid = farm.client.submit(scene)["id"]
@@ -163,8 +216,10 @@ def test_failing_tiles_fail_the_job_with_error_and_log_then_retry_completes(farm
     failed = [t for t in job["tiles"] if t["error"]]
     assert failed and all(t["state"] == "failed" for t in failed), job["tiles"]
     assert job["counts"]["failed"] == len(failed) >= 1
-    # A healthy worker joins; retry renders the unfinished tiles.
-    farm.replace_first_worker()
+    # A healthy worker joins (the faulty one stopped: SIGTERM); retry renders the unfinished tiles.
+    faulty.send_signal(signal.SIGTERM)
+    faulty.wait(timeout=10)
+    farm.add_worker()
     assert farm.client.retry(jid)["state"] == "queued"
     job = farm.wait_job(jid, timeout=60)
     assert job["state"] == "done" and job["error"] is None
@@ -172,8 +227,8 @@ def test_failing_tiles_fail_the_job_with_error_and_log_then_retry_completes(farm
     assert_same_image(tmp_path / "out.exr", render_in_process(scene))
 
 
-def test_a_worker_failing_three_tiles_is_blocklisted_and_the_job_still_completes(farm_factory):
-    farm = farm_factory(workers=0, lease=2.0)
+def test_a_worker_failing_three_tiles_is_blocklisted_and_the_job_still_completes(lease2):
+    farm = lease2
     farm.add_worker(module="faulty_worker", FAULTY_TILES="all", CLFARM_WORKER_ID="faulty", **FAULTY_ENV)
     farm.wait_workers(1)
     farm.add_worker(CLFARM_WORKER_ID="healthy")
@@ -186,28 +241,29 @@ def test_a_worker_failing_three_tiles_is_blocklisted_and_the_job_still_completes
     assert sum(t["attempts"] for t in job["tiles"]) == 16 + 3, "three failed starts, then one good one per tile"
 
 
-def test_a_clean_job_logs_no_lost_lease(farm_factory):
+def test_a_clean_job_logs_no_lost_lease(lease1):
     # Each upload's answer reaches the worker a lease after the API stored the tile, so
     # the lease thread renews every finished task at least once before the worker hears
     # that its upload succeeded: those renews must not read as takeovers.
-    farm = farm_factory(workers=0, lease=1.0)
-    farm.add_worker(module="faulty_worker", FAULTY_TILES="", FAULTY_UPLOAD_SLEEP="1.0", **FAULTY_ENV)
+    farm = lease1
+    uploader = farm.add_worker(module="faulty_worker", FAULTY_TILES="", FAULTY_UPLOAD_SLEEP="1.0", **FAULTY_ENV)
     farm.wait_workers(1)
     scene = tiny_scene(spp=4)
     jid = farm.client.submit(scene)["id"]
     job = farm.wait_job(jid, timeout=90)
     assert job["state"] == "done" and [t["attempts"] for t in job["tiles"]] == [1, 1, 1, 1]
-    farm.workers[0].send_signal(signal.SIGTERM)  # it flushes and closes its log
-    assert farm.workers[0].wait(timeout=30) == 0
-    log = (farm.logs / "worker0.log").read_text()
+    uploader.send_signal(signal.SIGTERM)  # it flushes and closes its log
+    assert uploader.wait(timeout=30) == 0
+    log = (farm.logs / f"{farm.log_name(uploader)}.log").read_text()
     assert "INFO clfarm.worker: job" in log, "the log is the worker's"
     assert "lost the lease" not in log and "taken over" not in log, [line for line in log.splitlines() if "lost" in line]
 
 
-def test_the_event_stream_follows_a_job_across_an_api_restart(farm_factory):
+def test_the_event_stream_follows_a_job_across_an_api_restart(lease3):
     """An API shutting down ends its event streams cleanly; the client asks whether the job lives
     on and follows it to its end (it used to stop there, as for a deleted job)."""
-    farm = farm_factory(workers=1, lease=3.0)
+    farm = lease3
+    farm.add_worker()
     farm.wait_workers(1)
     jid = farm.client.submit(tiny_scene(width=32, height=16, tile=16, spp=slow_spp(1.5), seed=5))["id"]
     follower = FarmClient(farm.url, farm.settings.token)

@@ -21,7 +21,7 @@ from farm_fixtures import REPO, TESTS, assert_same_image, farm_factory, render_i
 from service.protocol.queue import Queue, connect
 
 FAULTY_ENV = {"PYTHONPATH": f"{TESTS}{os.pathsep}{REPO}"}
-LEASE = 1.5
+LEASE = 1.0  # the farm tests' shortest lease (test_farm_faults, test_farm_control): outages of 2 s
 TILE_SLEEP = 1.0
 
 
@@ -54,8 +54,9 @@ def job_when_answering(farm, job_id: str, timeout: float = 60.0) -> dict:
 
 
 def test_redis_frozen_and_killed_longer_than_the_lease_charges_no_attempt(farm_factory, tmp_path):
-    scene = tiny_scene(width=128, height=192, tile=16, spp=4, seed=9)  # 96 tiles of at least a second each
-    reference = render_in_process(scene)
+    # 96 tiles of at least a second each: in an outage and the lease after it each worker finishes
+    # at most ~4 (its tile in hand, one a second after), so six outages take at most 72.
+    scene = tiny_scene(width=128, height=192, tile=16, spp=4, seed=9)
     farm = farm_factory(workers=0, lease=LEASE)
     for _ in range(3):
         farm.add_worker(module="faulty_worker", FAULTY_TILES="", FAULTY_TILE_SLEEP=str(TILE_SLEEP), **FAULTY_ENV)
@@ -74,6 +75,7 @@ def test_redis_frozen_and_killed_longer_than_the_lease_charges_no_attempt(farm_f
         outage(farm, 2 * LEASE)
         job_when_answering(farm, jid)
         time.sleep(LEASE)  # the grace: a lease in which every live worker renews
+    reference = render_in_process(scene)  # while the workers sleep through their last tiles
     job = farm.wait_job(jid, timeout=180)
     assert job["state"] == "done", job
     attempts = [t["attempts"] for t in job["tiles"]]
