@@ -1,28 +1,43 @@
 """Managing work and workers on a real farm (real Redis, real API over HTTP, real worker processes):
 worker tags, priority after submit, suspend/resume, drain, disable/enable, removal of offline workers
 (by hand and automatic), delete from the CLI, and hung tiles (no-progress timeout, device recovery).
-The protocol-level cases are in test_queue_control.py."""
+The protocol-level cases are in test_queue_control.py.
+
+The tests with a 2 s lease share one farm (each starts its own workers, stopped at its end:
+`TestFarm.own_workers`); the CLI's commands run in this process (tests/inprocess_cli.py), the
+workers table on a terminal of 80 columns (``COLUMNS``, which rich reads when it prints)."""
 
 from __future__ import annotations
 
 import os
 import signal
-import subprocess
-import sys
 import time
+from collections.abc import Iterator
 
 import httpx
-from farm_fixtures import REPO, TESTS, farm_factory, tiny_scene  # noqa: F401
-
-from service.localfarm import python_env
+import pytest
+from farm_fixtures import REPO, TESTS, TestFarm, farm_factory, start_farm, tiny_scene  # noqa: F401
+from inprocess_cli import clfarm_in_process
 
 FAULTY_ENV = {"PYTHONPATH": f"{TESTS}{os.pathsep}{REPO}"}
 
 
-def clfarm(url: str, *args: str, columns: int = 80) -> subprocess.CompletedProcess:
-    env = {k: v for k, v in os.environ.items() if not k.startswith("CLFARM_") and k != "PYTHONPATH"}
-    env = python_env({**env, "CLFARM_URL": url, "COLUMNS": str(columns)})
-    return subprocess.run([sys.executable, "-m", "service.cli", *args], env=env, capture_output=True, text=True, timeout=60, cwd=REPO)
+@pytest.fixture(scope="module")
+def _lease2_farm(tmp_path_factory) -> Iterator[TestFarm]:
+    with start_farm(tmp_path_factory.mktemp("lease2"), workers=0, lease=2.0) as farm:
+        yield farm
+
+
+@pytest.fixture
+def lease2(_lease2_farm) -> Iterator[TestFarm]:
+    """A farm with a 2 s lease and no workers but the test's own."""
+    with _lease2_farm.own_workers() as farm:
+        yield farm
+
+
+def cli(url: str, *args: str, columns: int = 80):
+    """`clfarm ARGS` against the farm at ``url``, in this process, on a terminal ``columns`` wide."""
+    return clfarm_in_process(*args, env={"CLFARM_URL": url, "COLUMNS": str(columns)})
 
 
 def until(what, timeout: float = 20.0, every: float = 0.05):
@@ -40,8 +55,8 @@ def worker_named(farm, wid: str) -> dict | None:
     return next((w for w in farm.client.workers() if w["id"] == wid), None)
 
 
-def test_a_tagged_job_never_goes_to_an_untagged_worker_says_it_cannot_be_served_and_is_deleted_from_the_cli(farm_factory):
-    farm = farm_factory(workers=0, lease=2.0)
+def test_a_tagged_job_never_goes_to_an_untagged_worker_says_it_cannot_be_served_and_is_deleted_from_the_cli(lease2):
+    farm = lease2
     farm.add_worker(CLFARM_WORKER_ID="plain")
     farm.wait_workers(1)
     tagged = farm.client.submit(tiny_scene(spp=2, name="tagged"), require_tags="big-mem")["id"]
@@ -52,7 +67,7 @@ def test_a_tagged_job_never_goes_to_an_untagged_worker_says_it_cannot_be_served_
     assert job["waiting_for"] == "no live worker has the tags it requires: big-mem"
     listed = [j for j in farm.client.jobs()["jobs"] if j["id"] == tagged][0]
     assert listed["waiting_for"] == job["waiting_for"]
-    status = clfarm(farm.url, "status", tagged)
+    status = cli(farm.url, "status", tagged)
     assert "requires worker tags: big-mem" in status.stdout and "no live worker has the tags" in status.stdout, status
     r = httpx.post(f"{farm.url}/v1/jobs", params={"require_tags": "big mem"}, json=tiny_scene())
     assert r.status_code == 422 and r.json()["errors"][0].startswith("require_tags: 'big mem' is not a tag")
@@ -62,15 +77,15 @@ def test_a_tagged_job_never_goes_to_an_untagged_worker_says_it_cannot_be_served_
     assert job["waiting_for"] is None
     assert worker_named(farm, "big")["tags"] == ["avx512", "big-mem"]
     # Delete from the CLI.
-    r = clfarm(farm.url, "delete", tagged)
-    assert r.returncode == 0 and f"{tagged} deleted" in r.stdout, r
+    r = cli(farm.url, "delete", tagged)
+    assert r.exit_code == 0 and f"{tagged} deleted" in r.stdout, r
     assert httpx.get(f"{farm.url}/v1/jobs/{tagged}").status_code == 404
-    r = clfarm(farm.url, "delete", tagged)
-    assert r.returncode == 2 and "not found" in r.stderr, r
+    r = cli(farm.url, "delete", tagged)
+    assert r.exit_code == 2 and "not found" in r.stderr, r
 
 
-def test_priority_after_submit_reorders_and_a_suspended_job_finishes_its_tiles_in_hand_only(farm_factory):
-    farm = farm_factory(workers=0, lease=2.0)
+def test_priority_after_submit_reorders_and_a_suspended_job_finishes_its_tiles_in_hand_only(lease2):
+    farm = lease2
     # One worker whose tiles take at least 0.2 s: the order of their starts is the claim order.
     farm.add_worker(module="faulty_worker", FAULTY_TILES="none", FAULTY_TILE_SLEEP="0.2", CLFARM_WORKER_ID="one", **FAULTY_ENV)
     farm.wait_workers(1)
@@ -79,8 +94,8 @@ def test_priority_after_submit_reorders_and_a_suspended_job_finishes_its_tiles_i
     second = farm.client.submit(tiny_scene(spp=1, seed=2, name="second"))["id"]
     third = farm.client.submit(tiny_scene(spp=1, seed=3, name="third"))["id"]
     assert farm.client.patch_job(third, priority=90)["priority"] == 90
-    r = clfarm(farm.url, "priority", second, "70")
-    assert r.returncode == 0 and f"{second} priority 70" in r.stdout, r
+    r = cli(farm.url, "priority", second, "70")
+    assert r.exit_code == 0 and f"{second} priority 70" in r.stdout, r
     jobs = {j: farm.wait_job(j, timeout=40) for j in (first, second, third)}
     starts = lambda j: [t["started_at"] for t in jobs[j]["tiles"]]  # noqa: E731
     assert max(starts(third)) < min(starts(second)), "the job raised to 90 renders before the one raised to 70"
@@ -100,17 +115,17 @@ def test_priority_after_submit_reorders_and_a_suspended_job_finishes_its_tiles_i
     done_then = held["counts"]["done"]
     assert 1 <= done_then < 4 and held["suspended"] and held["waiting_for"].startswith("suspended")
     time.sleep(0.8)  # four tiles' worth of time
-    r = clfarm(farm.url, "suspend", job)  # again: a no-op
-    assert r.returncode == 0 and f"{job} running, suspended" in r.stdout, r
+    r = cli(farm.url, "suspend", job)  # again: a no-op
+    assert r.exit_code == 0 and f"{job} running, suspended" in r.stdout, r
     still = farm.client.job(job)
     assert still["counts"]["done"] == done_then and still["counts"]["rendering"] == 0 and still["state"] == "running"
-    r = clfarm(farm.url, "resume", job)
-    assert r.returncode == 0 and f"{job} running, resumed" in r.stdout, r
+    r = cli(farm.url, "resume", job)
+    assert r.exit_code == 0 and f"{job} running, resumed" in r.stdout, r
     assert farm.wait_job(job, timeout=30)["state"] == "done"
 
 
 def test_drain_disable_enable_and_removing_offline_workers(farm_factory):
-    farm = farm_factory(workers=0, lease=1.0, worker_forget_seconds=8.0)
+    farm = farm_factory(workers=0, lease=1.0, worker_forget_seconds=6.0)
     slow = {"module": "faulty_worker", "FAULTY_TILES": "none", "FAULTY_TILE_SLEEP": "0.6", **FAULTY_ENV}
     drained = farm.add_worker(CLFARM_WORKER_ID="w-drain", **slow)
     farm.add_worker(CLFARM_WORKER_ID="w-other", **slow)
@@ -132,8 +147,8 @@ def test_drain_disable_enable_and_removing_offline_workers(farm_factory):
     assert worker_named(farm, "w-other")["state"] == "disabled"
     time.sleep(1.0)
     assert farm.client.job(jid)["counts"]["done"] == before["counts"]["done"]
-    r = clfarm(farm.url, "workers", "enable", "w-other")
-    assert r.returncode == 0 and "w-other" in r.stdout, r
+    r = cli(farm.url, "workers", "enable", "w-other")
+    assert r.exit_code == 0 and "w-other" in r.stdout, r
     job = farm.wait_job(jid, timeout=40)
     assert job["state"] == "done" and all(t["attempts"] == 1 for t in job["tiles"]), [t["attempts"] for t in job["tiles"]]
     # Offline workers: removed by hand (a live one is refused), and automatically after worker_forget_seconds.
@@ -148,20 +163,24 @@ def test_drain_disable_enable_and_removing_offline_workers(farm_factory):
     until(lambda: all(worker_named(farm, w)["state"] == "offline" for w in ("w-gone", "w-lost")), timeout=10)
     assert farm.client.control_worker("w-gone", "remove") is None
     assert worker_named(farm, "w-gone") is None and worker_named(farm, "w-lost")["state"] == "offline"
-    table = clfarm(farm.url, "workers")
+    table = cli(farm.url, "workers")
     lines = table.stdout.splitlines()
     assert all(len(line) <= 80 for line in lines), table.stdout
     rows = [line.split()[0] for line in lines[1:] if line.strip()]
     assert rows == ["w-other", "w-lost"] and "offline" in lines[-1], ("live workers first", table.stdout)
-    r = clfarm(farm.url, "workers", "remove", "w-gone")
-    assert r.returncode == 2 and "worker w-gone not found" in r.stderr, r
-    until(lambda: worker_named(farm, "w-lost") is None, timeout=20)  # forgotten 8 s after its last heartbeat
+    r = cli(farm.url, "workers", "remove", "w-gone")
+    assert r.exit_code == 2 and "worker w-gone not found" in r.stderr, r
+    until(lambda: worker_named(farm, "w-lost") is None, timeout=20)  # forgotten 6 s after its last heartbeat
     assert httpx.post(f"{farm.url}/v1/workers/w-lost/drain").status_code == 404
 
 
-def test_a_hung_tile_fails_with_its_reason_and_the_worker_goes_on_with_a_fresh_device(farm_factory):
-    farm = farm_factory(workers=0, lease=2.0, tile_stall_seconds=1.0, max_attempts=1)
-    proc = farm.add_worker(module="faulty_worker", FAULTY_TILES="none", FAULTY_HANG_TILES="3", CLFARM_WORKER_ID="hangs", **FAULTY_ENV)
+def test_a_hung_tile_fails_with_its_reason_and_the_worker_goes_on_with_a_fresh_device(lease2):
+    farm = lease2
+    # The stall limit and the attempts are the worker's settings (it fails the tile): its own environment.
+    hung = {"CLFARM_TILE_STALL_SECONDS": "1.0", "CLFARM_MAX_ATTEMPTS": "1"}
+    proc = farm.add_worker(
+        module="faulty_worker", FAULTY_TILES="none", FAULTY_HANG_TILES="3", CLFARM_WORKER_ID="hangs", **hung, **FAULTY_ENV
+    )
     farm.wait_workers(1)
     jid = farm.client.submit(tiny_scene(spp=2))["id"]  # four tiles; the last one hangs
     job = farm.wait_job(jid, timeout=30)
@@ -174,4 +193,4 @@ def test_a_hung_tile_fails_with_its_reason_and_the_worker_goes_on_with_a_fresh_d
     assert farm.wait_job(nxt, timeout=40)["state"] == "done"
     assert proc.poll() is None, "the worker lives on"
     assert until(lambda: worker_named(farm, "hangs")["hung_recoveries"] == 1, timeout=5)
-    assert "fresh device context after a hung render" in farm.log_tail("worker0", 60)
+    assert "fresh device context after a hung render" in farm.log_tail(farm.log_name(proc), 60)
