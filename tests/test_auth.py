@@ -17,18 +17,16 @@ from __future__ import annotations
 import hashlib
 import http.client as httplib
 import json
-import subprocess
-import sys
 import time
 from urllib.parse import urlparse
 
 import httpx
 import pytest
-from farm_fixtures import REPO, start_farm, tiny_scene
+from farm_fixtures import start_farm, tiny_scene
+from inprocess_cli import clfarm_in_process
 
 from service.api.deps import SESSION_COOKIE, make_session
 from service.api.openapi import document
-from service.localfarm import python_env
 from service.protocol.queue import Queue, connect
 from service.users import DEFAULT_USER, User, token_sha256
 
@@ -175,25 +173,21 @@ def test_a_worker_with_the_worker_token_renders_what_a_client_submits(farm, clie
     assert worker.get(f"/v1/jobs/{jid}/image.exr").status_code == 403
 
 
-def cli(farm, *args, token: str | None = CLIENT) -> subprocess.CompletedProcess:
-    env = python_env({"CLFARM_URL": farm.url})
-    env.pop("CLFARM_TOKEN", None)
-    env.pop("CLFARM_WORKER_TOKEN", None)
-    if token:
-        env["CLFARM_TOKEN"] = token
-    return subprocess.run([sys.executable, "-m", "service.cli", *args], env=env, capture_output=True, text=True, timeout=60, cwd=REPO)
+def cli(farm, *args: str, token: str | None = CLIENT):
+    """The CLI in this process (tests/inprocess_cli.py), with only CLFARM_URL and CLFARM_TOKEN set."""
+    return clfarm_in_process(*args, env={"CLFARM_URL": farm.url, **({"CLFARM_TOKEN": token} if token else {})})
 
 
 def test_the_cli_sends_the_client_token_from_its_settings(farm, job, tmp_path):
     ok = cli(farm, "status", "--json")
-    assert ok.returncode == 0, ok.stdout + ok.stderr
+    assert ok.exit_code == 0, ok.stdout + ok.stderr
     assert job in [j["id"] for j in json.loads(ok.stdout)["jobs"]]
     refused = cli(farm, "status", token=None)
-    assert refused.returncode != 0 and "token" in (refused.stdout + refused.stderr)
+    assert refused.exit_code != 0 and "token" in (refused.stdout + refused.stderr)
     scene = tmp_path / "scene.json"
     scene.write_text(json.dumps(tiny_scene(spp=1, name="from the cli")))
     sub = cli(farm, "submit", str(scene), "--priority", "0")
-    assert sub.returncode == 0, sub.stdout + sub.stderr
+    assert sub.exit_code == 0, sub.stdout + sub.stderr
     assert farm.client.job(sub.stdout.strip().split()[-1])["name"] == "from the cli"
 
 

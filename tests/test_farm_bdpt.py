@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 import pytest
-from farm_fixtures import api_farm, assert_same_image, farm_factory, render_in_process, shared_farm, tiny_scene  # noqa: F401
+from farm_fixtures import api_farm, assert_same_image, render_in_process, shared_farm, tiny_scene  # noqa: F401
 
 from service.imaging.assemble import FilmAccumulator
 from service.imaging.light_image import LightImage
@@ -52,12 +52,12 @@ def test_a_bdpt_job_through_the_farm_equals_the_in_process_render(shared_farm, t
         assert light is not None and light.width > 16 and float(light.rgb.sum()) > 0.0, n
 
 
-def test_kill_9_mid_tile_and_the_bdpt_image_is_still_right(farm_factory, tmp_path):
+def test_kill_9_mid_tile_and_the_bdpt_image_is_still_right(shared_farm, tmp_path):
+    """On the module's farm (its last use: worker 0 is killed), whose lease is 2 s."""
     scene = bdpt_scene(name="bdpt-kill", spp=384, height=16)  # two tiles of 3 passes (~1 s each here)
     reference = render_in_process(scene)
-    farm = farm_factory(workers=1, lease=1.5)
-    victim = farm.wait_workers(1)[0]["id"]
-    farm.add_worker()
+    farm = shared_farm
+    victim = farm.worker_ids[0]
     farm.wait_workers(2)
     jid = farm.client.submit(scene)["id"]
     deadline, caught = time.monotonic() + 60, None

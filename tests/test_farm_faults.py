@@ -2,9 +2,11 @@
 Redis restarted mid-job (AOF on), the API restarted mid-job, SIGTERM, failing tiles.
 Real redis-server, real uvicorn, real worker processes, real kernels.
 
-The tests share three farms, one per lease (1, 2 and 3 s), started with no workers: each test
-starts the workers it needs, which are stopped when it ends (`TestFarm.own_workers`), so a
-test sees an idle farm with no workers, as a fresh one, without paying for its start-up."""
+The tests share three farms rather than start one each. On those with a lease of 1 and 2 s,
+started with no workers, each test starts the workers it needs, which are stopped when it ends
+(`TestFarm.own_workers`): a test sees an idle farm with no workers, as a fresh one. The restarts
+of Redis and of the API share a farm with a 3 s lease and one healthy worker, which each leaves
+idle (its job done) and which they show to live through the restarts."""
 
 from __future__ import annotations
 
@@ -38,8 +40,10 @@ def _lease2_farm(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def _lease3_farm(tmp_path_factory):
-    yield from _farm_of_lease(tmp_path_factory, 3.0)
+def restarted(tmp_path_factory) -> Iterator[TestFarm]:
+    """A farm with a 3 s lease and one healthy worker, for the tests that restart Redis or the API."""
+    with start_farm(tmp_path_factory.mktemp("restarted"), workers=1, lease=3.0) as farm:
+        yield farm
 
 
 @pytest.fixture
@@ -53,13 +57,6 @@ def lease1(_lease1_farm) -> Iterator[TestFarm]:
 def lease2(_lease2_farm) -> Iterator[TestFarm]:
     """The farm with a 2 s lease, no workers but the test's own."""
     with _lease2_farm.own_workers() as farm:
-        yield farm
-
-
-@pytest.fixture
-def lease3(_lease3_farm) -> Iterator[TestFarm]:
-    """The farm with a 3 s lease, no workers but the test's own."""
-    with _lease3_farm.own_workers() as farm:
         yield farm
 
 
@@ -105,10 +102,9 @@ def test_kill_9_of_a_worker_mid_tile_and_the_image_is_still_right(lease2, slow_r
     assert_same_image(tmp_path / "out.exr", reference)
 
 
-def test_redis_restart_mid_job(lease3, slow_reference, tmp_path):
+def test_redis_restart_mid_job(restarted, slow_reference, tmp_path):
     scene, reference = slow_reference
-    farm = lease3
-    farm.add_worker()
+    farm = restarted
     farm.wait_workers(1)
     jid = farm.client.submit(scene)["id"]
     wait_rendering(farm, jid)
@@ -121,10 +117,9 @@ def test_redis_restart_mid_job(lease3, slow_reference, tmp_path):
     assert_same_image(tmp_path / "out.exr", reference)
 
 
-def test_api_restart_mid_job(lease3, slow_reference, tmp_path):
+def test_api_restart_mid_job(restarted, slow_reference, tmp_path):
     scene, reference = slow_reference
-    farm = lease3
-    farm.add_worker()
+    farm = restarted
     farm.wait_workers(1)
     jid = farm.client.submit(scene)["id"]
     wait_rendering(farm, jid)
@@ -180,11 +175,11 @@ def test_cancel_reaches_a_rendering_worker_within_a_second_and_frees_it(lease2):
     assert farm.wait_job(nxt, timeout=30)["state"] == "done", "the freed worker takes other jobs"
 
 
-def test_sigterm_releases_the_current_tile_and_exits(lease3, slow_reference, tmp_path):
+def test_sigterm_releases_the_current_tile_and_exits(lease2, slow_reference, tmp_path):
     scene, reference = slow_reference
-    # The lease (3 s) outlasts the checks of the released tile: only the release can have queued it
-    # (an expiry charges the start: attempts 1, then 2 when it is rendered again).
-    farm = lease3
+    # Only the release hands the tile on with its start not charged: an expiry of the lease would
+    # leave attempts at 1 (then 2 once rendered again), so attempts 0, then 1, prove the release.
+    farm = lease2
     # Its render cannot finish before the signal: one pass done, then it waits to be stopped.
     blocked = farm.add_worker(module="faulty_worker", FAULTY_TILES="", FAULTY_BLOCK_TILES="all", **FAULTY_ENV)
     first = farm.wait_workers(1)[0]["id"]
@@ -259,11 +254,10 @@ def test_a_clean_job_logs_no_lost_lease(lease1):
     assert "lost the lease" not in log and "taken over" not in log, [line for line in log.splitlines() if "lost" in line]
 
 
-def test_the_event_stream_follows_a_job_across_an_api_restart(lease3):
+def test_the_event_stream_follows_a_job_across_an_api_restart(restarted):
     """An API shutting down ends its event streams cleanly; the client asks whether the job lives
     on and follows it to its end (it used to stop there, as for a deleted job)."""
-    farm = lease3
-    farm.add_worker()
+    farm = restarted
     farm.wait_workers(1)
     jid = farm.client.submit(tiny_scene(width=32, height=16, tile=16, spp=slow_spp(1.5), seed=5))["id"]
     follower = FarmClient(farm.url, farm.settings.token)

@@ -21,12 +21,20 @@ from pathlib import Path
 import httpx
 import pytest
 import redis
-from farm_fixtures import farm_factory  # noqa: F401
+from farm_fixtures import start_farm
 from test_cli import clean_env
 
 from service.localfarm import free_port
 from service.redis_server import PrivateRedis, find_redis_server, socket_path_for
 from service.settings import Settings
+
+
+@pytest.fixture(scope="module")
+def running_farm(tmp_path_factory):
+    """A farm with a worker (and a long lease) that these tests only look at, or try to start another on."""
+    with start_farm(tmp_path_factory.mktemp("running") / "data", workers=1, lease=30.0) as farm:
+        farm.wait_workers(1)
+        yield farm
 
 
 def start_up(data: Path, port: int, *extra: str, workers: int = 0) -> subprocess.Popen:
@@ -86,8 +94,8 @@ def test_sigterm_and_sighup_stop_everything_up_started(tmp_path, sig):
         assert not Path(f"/proc/{pid}").exists() or "zombie" in (Path(f"/proc/{pid}/status").read_text().lower()), cmdline(pid)
 
 
-def test_a_port_held_by_another_clfarm_api_is_refused_before_anything_starts(farm_factory, tmp_path):
-    other = farm_factory(workers=0)  # a clfarm API that answers /readyz with no token, as this `up` would ask
+def test_a_port_held_by_another_clfarm_api_is_refused_before_anything_starts(running_farm, tmp_path):
+    other = running_farm  # a clfarm API that answers /readyz with no token, as this `up` would ask
     r = subprocess.run(
         [sys.executable, "-m", "service.cli", "--data", str(tmp_path / "data"), "up", "--workers", "0", "--port", str(other.port)],
         env=clean_env(),
@@ -118,8 +126,8 @@ def test_a_port_held_by_any_process_is_refused(tmp_path):
     assert r.returncode != 0 and "is taken" in r.stderr and "farm up" not in r.stderr, r.stderr
 
 
-def test_a_second_farm_on_the_same_data_directory_is_refused(farm_factory):
-    first = farm_factory(workers=0)
+def test_a_second_farm_on_the_same_data_directory_is_refused(running_farm):
+    first = running_farm
     r = subprocess.run(
         [sys.executable, "-m", "service.cli", "--data", str(first.data), "up", "--workers", "0", "--port", str(free_port())],
         env=clean_env(),
@@ -188,9 +196,8 @@ def test_a_foreign_redis_on_the_socket_is_an_error_not_shared(tmp_path):
         foreign.wait()
 
 
-def test_the_private_redis_needs_its_password_and_no_command_line_shows_it(farm_factory):
-    farm = farm_factory(workers=1, lease=30.0)
-    farm.wait_workers(1)
+def test_the_private_redis_needs_its_password_and_no_command_line_shows_it(running_farm):
+    farm = running_farm
     sock = str(farm.redis.socket)
     with pytest.raises(redis.AuthenticationError):
         redis.Redis(unix_socket_path=sock).ping()

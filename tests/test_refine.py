@@ -6,12 +6,11 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
-import sys
 
 import numpy as np
 import pytest
-from farm_fixtures import REPO, api_farm, exr_channels, farm_factory, render_in_process, slow_spp, tiny_scene  # noqa: F401
+from farm_fixtures import api_farm, exr_channels, farm_factory, render_in_process, slow_spp, tiny_scene  # noqa: F401
+from inprocess_cli import clfarm_in_process
 from test_farm_faults import wait_rendering
 
 from service.imaging.assemble import FilmAccumulator
@@ -119,13 +118,12 @@ def test_refine_refuses_unfinished_jobs_and_integrators_that_cannot(api_farm):  
 
     assert client.http.post("/v1/jobs/nosuchjob0/refine", json={"add_spp": 4}).status_code == 404
     refused = clfarm(api_farm, "refine", queued, "--spp", "+4")
-    assert refused.returncode == 2 and "only a done job can be refined" in refused.stdout + refused.stderr
+    assert refused.exit_code == 2 and "only a done job can be refined" in refused.stdout + refused.stderr
     bad = clfarm(api_farm, "refine", queued, "--spp", "more")
-    assert bad.returncode == 2 and "--spp: must be +N" in bad.stdout + bad.stderr
+    assert bad.exit_code == 2 and "--spp: must be +N" in bad.stdout + bad.stderr
 
 
-def clfarm(farm, *args: str) -> subprocess.CompletedProcess:
-    """The CLI as a user runs it, against the farm."""
+def clfarm(farm, *args: str):
+    """The CLI against the farm, in this process (tests/inprocess_cli.py)."""
     auth = ["--token", farm.settings.token] if farm.settings.token else []
-    cmd = [sys.executable, "-m", "service.cli", "--url", farm.url, *auth, *args]
-    return subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+    return clfarm_in_process("--url", farm.url, *auth, *args)
