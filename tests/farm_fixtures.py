@@ -3,6 +3,14 @@
 `service.localfarm.LocalFarm`, the same code `clfarm up` runs.
 
 Tests import what they use: ``from farm_fixtures import farm_factory, tiny_scene, ...``.
+
+A farm is slow to start (the API and each worker are Python processes: seconds each on a loaded
+2-core machine), so tests share one where they need no fresh farm: `shared_farm` (two workers),
+`api_farm` (no workers), or a module-scoped farm started with no workers whose tests each start
+their own, stopped at their end by `TestFarm.own_workers`. Farm settings that only workers read
+(``tile_stall_seconds``, ``max_attempts``...) can go in one worker's environment instead
+(``add_worker(CLFARM_TILE_STALL_SECONDS="1")``). Tests of the CLI's own logic run it in-process
+(tests/inprocess_cli.py).
 """
 
 from __future__ import annotations
