@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -64,20 +65,20 @@ scene = validate_scene(json.loads(sys.stdin.read()))
 warm = scene.model_copy(update={"film": scene.film.model_copy(update={"width": 32, "height": 32})})
 render_frame(warm, AssetSource())
 with tempfile.TemporaryDirectory() as tmp:
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     image, seconds = render_frame(scene, AssetSource())
     write_exr(Path(tmp) / "out.exr", image, frame_metadata(scene, seconds, __version__), half=scene.film.half)
-    total = time.perf_counter() - t0
-print(json.dumps({"seconds": total, "render_seconds": seconds, "device": default_device().description()}))
+    total, cpu = time.perf_counter() - t0, time.process_time() - c0
+print(json.dumps({"seconds": total, "cpu_seconds": cpu, "render_seconds": seconds, "device": default_device().description()}))
 """
 
 
-def in_process(scene: dict) -> dict:
+def in_process(scene: dict, threads: int | None = None) -> dict:
+    """`clfarm render --in-process` of the scene in a subprocess (PoCL limited to ``threads`` threads)."""
     from service.localfarm import python_env
 
-    out = subprocess.run(
-        [sys.executable, "-c", _IN_PROCESS], input=json.dumps(scene), capture_output=True, text=True, env=python_env({}), check=True
-    )
+    env = python_env({"POCL_MAX_PTHREAD_COUNT": str(threads)} if threads else {})
+    out = subprocess.run([sys.executable, "-c", _IN_PROCESS], input=json.dumps(scene), capture_output=True, text=True, env=env, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -86,27 +87,79 @@ def wait_done(client, job_id: str) -> dict:
     for kind, data in client.events(job_id):
         if kind == "state" and data.get("state") in ("done", "failed", "cancelled"):
             break
-    job = client.job(job_id)
+    job = client.job(job_id, tiles=False)
     if job["state"] != "done":
         raise RuntimeError(f"job {job_id} {job['state']}: {job.get('error')}")
     return job
 
 
-def through_farm(scene: dict, workers: int, tmp: Path) -> float:
-    from service.client import FarmClient
-    from service.localfarm import LocalFarm
-    from service.settings import Settings
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds of a process (every thread) so far."""
+    import psutil
 
-    with LocalFarm(Settings(), workers=workers, data_dir=tmp / f"farm{workers}", redis_url="") as farm:
-        with FarmClient(farm.url) as client:
-            warm = json.loads(json.dumps(scene))
-            warm["film"].update(width=64, height=64)
-            warm["integrator"]["spp"] = 1
-            for _ in range(workers):  # every worker builds its program once
-                wait_done(client, client.submit(warm)["id"])
-            t0 = time.perf_counter()
-            wait_done(client, client.submit(scene)["id"])
-            return time.perf_counter() - t0
+    t = psutil.Process(pid).cpu_times()
+    return t.user + t.system
+
+
+class BenchFarm:
+    """A local farm (private Redis, the API, N workers of ``threads`` PoCL threads each), warmed up,
+    that renders scenes one job at a time: `render` gives the wall and CPU seconds of one job."""
+
+    def __init__(self, workers: int, tmp: Path, threads: int | None = None):
+        self.workers, self.tmp, self.threads = workers, tmp, threads
+
+    def __enter__(self) -> BenchFarm:
+        import os
+
+        from service.client import FarmClient
+        from service.localfarm import LocalFarm
+        from service.settings import Settings
+
+        # LocalFarm gives each worker cores/N PoCL threads unless the environment says otherwise.
+        saved = os.environ.get("POCL_MAX_PTHREAD_COUNT")
+        if self.threads:
+            os.environ["POCL_MAX_PTHREAD_COUNT"] = str(self.threads)
+        try:
+            name = f"farm{self.workers}x{self.threads or 0}"
+            self.farm = LocalFarm(Settings(), workers=self.workers, data_dir=self.tmp / name, redis_url="").__enter__()
+        finally:
+            if saved is None:
+                os.environ.pop("POCL_MAX_PTHREAD_COUNT", None)
+            else:
+                os.environ["POCL_MAX_PTHREAD_COUNT"] = saved
+        self.client = FarmClient(self.farm.url).__enter__()
+        procs = {"API": self.farm.api, **{f"worker {i}": w for i, w in enumerate(self.farm.workers)}}
+        if self.farm.redis is not None and self.farm.redis.proc is not None:
+            procs["Redis"] = self.farm.redis.proc
+        self.pids = {name: p.pid for name, p in procs.items() if p is not None}
+        return self
+
+    def warm(self, scene: dict) -> None:
+        """Every worker builds its program once (a small job per worker)."""
+        warm = json.loads(json.dumps(scene))
+        warm["film"].update(width=64, height=64)
+        warm["integrator"]["spp"] = 1
+        for _ in range(self.workers):
+            wait_done(self.client, self.client.submit(warm, no_cache=True)["id"])
+
+    def render(self, scene: dict) -> tuple[float, dict[str, float]]:
+        """(wall seconds from submit to the job done, CPU seconds of each farm process meanwhile)."""
+        c0 = {name: cpu_seconds(pid) for name, pid in self.pids.items()}
+        t0 = time.perf_counter()
+        wait_done(self.client, self.client.submit(scene, no_cache=True)["id"])
+        seconds = time.perf_counter() - t0
+        return seconds, {name: cpu_seconds(pid) - c0[name] for name, pid in self.pids.items()}
+
+    def __exit__(self, *exc) -> None:
+        self.client.__exit__(*exc)
+        self.farm.__exit__(*exc)
+
+
+def through_farm(scene: dict, workers: int, tmp: Path, threads: int | None = None) -> float:
+    """Wall seconds of one job on a fresh local farm, after a warm-up job per worker."""
+    with BenchFarm(workers, tmp, threads) as farm:
+        farm.warm(scene)
+        return farm.render(scene)[0]
 
 
 def _consumer(url: str, name: str, total: int, out) -> None:
@@ -148,6 +201,65 @@ def dispatch(tiles: int, consumers: int, tmp: Path) -> float:
         server.stop()
 
 
+def _median(values: list[float]) -> float:
+    return statistics.median(values)
+
+
+def overhead(args, tmp: Path) -> None:
+    """In-process vs 1 and 2 workers for each sample count and tile size, interleaved (A B C A B C ...)."""
+    first = True
+    with BenchFarm(1, tmp) as one, BenchFarm(2, tmp) as two:
+        one.warm(cornell(64, 1)), two.warm(cornell(64, 1))
+        for spp in args.spp:
+            for tile in args.tile_sizes:
+                scene = cornell(args.size, spp, tile)
+                runs: dict[str, list[tuple[float, float]]] = {"in": [], "1": [], "2": []}
+                for _ in range(args.repeat):
+                    ref = in_process(scene)
+                    runs["in"].append((ref["seconds"], ref["cpu_seconds"]))
+                    for key, farm in (("1", one), ("2", two)):
+                        wall, cpu = farm.render(scene)
+                        runs[key].append((wall, sum(cpu.values())))
+                if first:
+                    print(f"device: {ref['device']}")
+                    first = False
+                n_tiles = (-(-args.size // tile)) ** 2
+                ref_wall = _median([w for w, _ in runs["in"]])
+                ref_cpu = _median([c for _, c in runs["in"]])
+                print(f"cornell box {args.size}x{args.size}, {spp} spp, tiles {tile}x{tile} ({n_tiles} tiles), median of {args.repeat}:")
+                print(f"  in-process (render + EXR)    {ref_wall:8.2f} s   CPU {ref_cpu:7.2f} s")
+                for key in ("1", "2"):
+                    wall = _median([w for w, _ in runs[key]])
+                    cpu = _median([c for _, c in runs[key]])
+                    # each run's ratio against the in-process run just before it (interleaved)
+                    ratio = _median([w / r for (w, _), (r, _) in zip(runs[key], runs["in"], strict=True)])
+                    cpu_ratio = _median([c / r for (_, c), (_, r) in zip(runs[key], runs["in"], strict=True)])
+                    print(
+                        f"  farm, {key} worker(s)            {wall:8.2f} s   overhead {100 * (ratio - 1):+6.1f} %"
+                        f"  ({1000 * (wall - ref_wall) / n_tiles:+.1f} ms per tile)   CPU {cpu:7.2f} s ({100 * (cpu_ratio - 1):+.1f} %)"
+                    )
+
+
+def scaling(args, tmp: Path) -> None:
+    """One worker of 1 PoCL thread vs two of 1 thread each (the target: >= 1.8x), interleaved."""
+    spp, tile = args.scaling_spp, max(args.tile_sizes)
+    scene = cornell(args.size, spp, tile)
+    with BenchFarm(1, tmp, threads=1) as one, BenchFarm(2, tmp, threads=1) as two:
+        one.warm(cornell(64, 1)), two.warm(cornell(64, 1))
+        speedups, walls1, walls2, cpus1, cpus2 = [], [], [], [], []
+        for _ in range(args.repeat):
+            w1, c1 = one.render(scene)
+            w2, c2 = two.render(scene)
+            speedups.append(w1 / w2)
+            walls1.append(w1), walls2.append(w2), cpus1.append(sum(c1.values())), cpus2.append(sum(c2.values()))
+    print(
+        f"scaling, cornell box {args.size}x{args.size}, {spp} spp, tiles {tile}x{tile}, 1 PoCL thread per worker, median of {args.repeat}:"
+    )
+    print(f"  1 worker                     {_median(walls1):8.2f} s   CPU {_median(cpus1):7.2f} s")
+    print(f"  2 workers                    {_median(walls2):8.2f} s   CPU {_median(cpus2):7.2f} s")
+    print(f"  2 workers vs 1: {_median(speedups):.2f}x (target >= 1.8x; runs {', '.join(f'{x:.2f}' for x in speedups)})")
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--size", type=int, default=None, help="film edge (default 512; 128 with --frames)")
@@ -155,13 +267,22 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--frames", type=int, default=None, help="only the sequence benchmark: this many frames (bench.farm_frames)")
     ap.add_argument("--tiles", type=int, default=20000)
     ap.add_argument("--tiny", type=int, default=128, help="film edge of the tiny-tile end-to-end run")
-    ap.add_argument("--tile-sizes", type=int, nargs="+", default=[32, 64])
+    ap.add_argument("--tile-sizes", type=int, nargs="+", default=[16, 64])
+    ap.add_argument("--repeat", type=int, default=3, help="interleaved runs of each measurement (medians printed)")
+    ap.add_argument("--scaling-spp", type=int, default=64, help="samples per pixel of the 1-thread scaling line")
+    ap.add_argument(
+        "--only",
+        choices=("overhead", "scaling", "dispatch"),
+        nargs="+",
+        default=("overhead", "scaling", "dispatch"),
+        help="which parts to run",
+    )
     args = ap.parse_args(argv)
     if args.frames is not None:
         from bench.farm_frames import run
 
         with tempfile.TemporaryDirectory(prefix="clfarm-bench-") as t:
-            run(args.frames, args.size or 128, (args.spp or [16])[0], args.tile_sizes[0], Path(t))
+            run(args.frames, args.size or 128, (args.spp or [16])[0], args.tile_sizes[-1], Path(t), repeat=args.repeat)
         return
     args.size = args.size or 512
     args.spp = args.spp or [16, 64]
@@ -169,33 +290,19 @@ def main(argv: list[str] | None = None) -> None:
         tmp = Path(t)
         # Per-tile costs (claim, EXR encode, upload, store, complete) are paid per tile while
         # the cores are busy rendering, so the overhead depends on the tile count: both shown.
-        first = True
-        for spp in args.spp:
-            for tile in args.tile_sizes:
-                scene = cornell(args.size, spp, tile)
-                ref = in_process(scene)
-                if first:
-                    print(f"device: {ref['device']}")
-                    first = False
-                n_tiles = (-(-args.size // tile)) ** 2
-                print(f"cornell box {args.size}x{args.size}, {spp} spp, tiles {tile}x{tile} ({n_tiles} tiles):")
-                print(f"  in-process (render + EXR)    {ref['seconds']:8.2f} s   (render_frame {ref['render_seconds']:.2f} s)")
-                farm = {w: through_farm(scene, w, tmp / f"s{spp}t{tile}") for w in (1, 2)}
-                for w, s in farm.items():
-                    extra = s - ref["seconds"]
-                    print(
-                        f"  farm, {w} worker(s)            {s:8.2f} s   overhead {100 * (s / ref['seconds'] - 1):+6.1f} %"
-                        f"  ({extra:+.2f} s, {1000 * extra / n_tiles:+.1f} ms per tile)"
-                    )
-                print(f"  2 workers vs 1: {farm[1] / farm[2]:.2f}x")
-        print(f"dispatch through one Redis ({args.tiles} tasks, claim + complete scripts, no render):")
-        for c in (1, 2):
-            print(f"  {c} consumer(s)                {dispatch(args.tiles, c, tmp):8.0f} tiles/s")
-        tiny = cornell(args.tiny, 1, tile=4)
-        tiny["integrator"]["max_depth"] = 2
-        n = (args.tiny // 4) ** 2
-        s = through_farm(tiny, 2, tmp)
-        print(f"end to end, {n} tiles of 4x4 at 1 spp, 2 workers (HTTP + EXR per tile): {n / s:8.0f} tiles/s")
+        if "overhead" in args.only:
+            overhead(args, tmp)
+        if "scaling" in args.only:
+            scaling(args, tmp)
+        if "dispatch" in args.only:
+            print(f"dispatch through one Redis ({args.tiles} tasks, claim + complete scripts, no render):")
+            for c in (1, 2):
+                print(f"  {c} consumer(s)                {dispatch(args.tiles, c, tmp):8.0f} tiles/s")
+            tiny = cornell(args.tiny, 1, tile=4)
+            tiny["integrator"]["max_depth"] = 2
+            n = (args.tiny // 4) ** 2
+            s = through_farm(tiny, 2, tmp)
+            print(f"end to end, {n} tiles of 4x4 at 1 spp, 2 workers (HTTP + EXR per tile): {n / s:8.0f} tiles/s")
 
 
 if __name__ == "__main__":

@@ -173,7 +173,11 @@ def refine(queue: Queue, storage: Storage, limits: Limits, job: Job, add_spp: in
 
 def check_tile_samples(queue: Queue, job_id: str, result: TileResult) -> str | None:
     """Why a tile upload's samples are not those of the job's current round, or None."""
-    expected = queue.sample_range(job_id)
+    return samples_mismatch(queue.sample_range(job_id), result)
+
+
+def samples_mismatch(expected: tuple[int, int] | None, result: TileResult) -> str | None:
+    """Why the tile's samples are not ``expected`` (the round's range; None: the job is gone), or None."""
     if expected is None:
         return None  # the job is gone: the completion step says so
     got = result.sample_range

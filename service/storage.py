@@ -27,11 +27,14 @@ import os
 import re
 import secrets
 import shutil
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from pathlib import Path
+from typing import TypeVar
 
-from .atomicfile import make_private, open_private, private_dir, tmp_name, write_atomic
+from .atomicfile import atomic_path, make_private, open_private, private_dir, tmp_name, write_atomic
 from .scene.types import SHA256
+
+T = TypeVar("T")
 
 JOB_ID = re.compile(r"^[0-9a-z]{6,32}$")
 
@@ -125,6 +128,18 @@ class Storage:
         # No fsync (it was a third of an upload's cost): a tile lost to a power cut
         # is found missing at assembly and rendered again, so nothing is lost.
         write_atomic(self.tile_path(job_id, tile), data, durable=False)
+
+    def put_tile_checked(self, job_id: str, tile: int, data: bytes, check: Callable[[Path], T]) -> T:
+        """Store a tile upload that ``check(path)`` reads and vets first: its answer.
+
+        The bytes are written once, to the temporary file beside the tile's path, which
+        ``check`` reads (OpenImageIO opens only files) and which is renamed into place
+        only when ``check`` returns; if it raises, nothing is stored. (Writing a temporary
+        file to read, then the tile again, was a tenth of an upload's cost.)"""
+        with atomic_path(self.tile_path(job_id, tile), suffix=".exr") as tmp:
+            with open_private(tmp) as f:
+                f.write(data)
+            return check(tmp)
 
     def photon_chunk_path(self, job_id: str, pass_index: int, chunk: int) -> Path:
         return self.job_dir(job_id) / "photons" / f"{int(pass_index)}-{int(chunk)}.npy"

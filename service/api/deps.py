@@ -58,7 +58,9 @@ class Farm:
         return self._session_key
 
 
-def get_farm(request: Request) -> Farm:
+async def get_farm(request: Request) -> Farm:
+    # async (it only reads app state): FastAPI runs a sync dependency in its threadpool,
+    # a thread hand-off per request that cost a tile upload more than its Redis calls.
     return request.app.state.farm
 
 
@@ -228,12 +230,12 @@ def require_client_bearer(
     _authorize(request, farm, bearer, {"client"}, _CLIENT)
 
 
-def require_worker(
+async def require_worker(
     request: Request,
     bearer: HTTPAuthorizationCredentials | None = Security(worker_bearer),
     farm: Farm = Depends(get_farm),
 ) -> None:
-    """Worker routes: tile uploads."""
+    """Worker routes: tile uploads (async like `get_farm`: a token check is no blocking work)."""
     _authorize(request, farm, bearer, {"worker"}, "the worker token (CLFARM_WORKER_TOKEN)")
 
 

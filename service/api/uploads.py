@@ -41,9 +41,11 @@ def fence_query():
     return Query(..., pattern=FENCE_PATTERN, description="the fence token the claim returned (16 hex digits)")
 
 
-def fence_is_current(farm, job_id: str, task: int, fence: str, worker: str, kind: str, label: str) -> bool:
-    """True to go on storing; False if this claim completed the task already (a duplicate delivery)."""
-    state, current, claimant = farm.queue.tile_fence(job_id, task, kind=kind)
+def fence_is_current(farm, job_id: str, task: int, fence: str, worker: str, kind: str, label: str, known=None) -> bool:
+    """True to go on storing; False if this claim completed the task already (a duplicate delivery).
+
+    ``known``: the task's (state, fence, claimant) read already (`Queue.upload_check`)."""
+    state, current, claimant = known if known is not None else farm.queue.tile_fence(job_id, task, kind=kind)
     if state is None:
         raise ApiError(404, f"job {job_id} has no {label}")
     # The current fence is never shown: it is what makes a claim unforgeable.

@@ -298,6 +298,14 @@ class Queue(
         s, f, w = cast("list[str | None]", self.r.hmget(self._k("job", job_id, f"{kind}s"), [f"s:{tile}", f"f:{tile}", f"w:{tile}"]))
         return s, f or None, w or None
 
+    def upload_check(self, job_id: str, tile: int) -> tuple[str | None, str | None, str | None, tuple[int, int] | None]:
+        """`tile_fence` and `sample_range` in one round trip: what a tile upload is checked against."""
+        pipe = self.r.pipeline(transaction=False)
+        pipe.hmget(self._k("job", job_id, "tiles"), [f"s:{tile}", f"f:{tile}", f"w:{tile}"])
+        pipe.hmget(self._k("job", job_id), ["first_sample", "spp"])
+        (s, f, w), (first, spp) = cast("list[list[str | None]]", pipe.execute())
+        return s, f or None, w or None, None if spp is None else (int(first or 0), int(spp))
+
     def complete(self, job_id: str, tile: int, fence: str, worker: str, seconds: float, kind: str = "tile") -> tuple[str, int, int]:
         """Mark a stored task done and XACK it: ('ok' | 'finalize' | 'duplicate' | 'stale' | 'gone', done, total).
 

@@ -33,6 +33,7 @@ from ..imagefiles import image_bytes, write_image, write_images
 from ..imaging.light_image import LightImage, light_pixels, light_spec, read_light_subimage
 from ..scene.file_bytes import bytes_to_file
 from ..scene.tiles import Tile
+from .tile_exr import exr_bytes
 
 COLOR = ("R", "G", "B", "A")
 AOV_CHANNELS = ("Z", "N.X", "N.Y", "N.Z", "albedo.R", "albedo.G", "albedo.B")
@@ -74,6 +75,17 @@ class TileResult:
         px[oy : oy + th, ox : ox + tw, 12] = self.aov_count
         return px
 
+    def exr_attributes(self) -> dict:
+        """The ``clfarm:*`` attributes of the tile's EXR."""
+        return {
+            "clfarm:tile": self.tile.index,
+            "clfarm:tile_window": f"{self.tile.x0} {self.tile.y0} {self.tile.x1} {self.tile.y1}",
+            "clfarm:samples": int(self.samples),
+            "clfarm:seconds": float(self.seconds),
+            **({"clfarm:sample_range": f"{self.sample_range[0]} {self.sample_range[1]}"} if self.sample_range else {}),
+            **self.attributes,
+        }
+
     def write_exr(self, path: str | os.PathLike, full_width: int, full_height: int) -> None:
         import OpenImageIO as oiio
 
@@ -85,14 +97,7 @@ class TileResult:
         # Tiles are transient (the final EXR is zip-compressed); uncompressed they encode
         # 2.5-4x faster (0.85 vs 2-3.4 ms for a 36x36 tile) and float sums barely compress.
         spec.attribute("compression", "none")
-        for k, v in {
-            "clfarm:tile": self.tile.index,
-            "clfarm:tile_window": f"{self.tile.x0} {self.tile.y0} {self.tile.x1} {self.tile.y1}",
-            "clfarm:samples": int(self.samples),
-            "clfarm:seconds": float(self.seconds),
-            **({"clfarm:sample_range": f"{self.sample_range[0]} {self.sample_range[1]}"} if self.sample_range else {}),
-            **self.attributes,
-        }.items():
+        for k, v in self.exr_attributes().items():
             spec.attribute(k, v)
         if self.light is None:
             write_image(path, spec, px)
@@ -100,6 +105,10 @@ class TileResult:
             write_images(path, [(spec, px), (light_spec(self.light, full_width, full_height), light_pixels(self.light))])
 
     def to_exr_bytes(self, full_width: int, full_height: int) -> bytes:
+        """The EXR file's bytes: written in memory (`tile_exr`), a tile with a light image by OpenImageIO."""
+        if self.light is None:
+            px = self.to_pixels()
+            return exr_bytes(px, CHANNELS, self.region.x0, self.region.y0, full_width, full_height, self.exr_attributes())
         return image_bytes(lambda path: self.write_exr(path, full_width, full_height), ".exr")
 
     @classmethod

@@ -115,31 +115,37 @@ async def put_tile(
 
 
 def _store_tile(farm: Farm, job_id: str, tile: int, fence: str, worker: str, data: bytes) -> UploadOutcome:
-    if not fence_is_current(farm, job_id, tile, fence, worker, "tile", f"tile {tile}"):
+    state, current, claimant, samples = farm.queue.upload_check(job_id, tile)  # one Redis round trip
+    if not fence_is_current(farm, job_id, tile, fence, worker, "tile", f"tile {tile}", known=(state, current, claimant)):
         return UploadOutcome(status="duplicate", done=0, total=0)
     scene, grid = farm.assembler.scene(job_id), farm.assembler.tiles(job_id)
     if scene is None or grid is None:
         raise ApiError(410, f"job {job_id} was deleted")
     expected = grid[tile % len(grid)]  # a sequence's task n is tile n % frame_tiles of its frame
-    try:
-        result = TileResult.from_exr_bytes(data)
-    except (ValueError, OSError) as e:
-        raise ApiError(422, f"body: not a tile result EXR: {e}") from None
-    if result.tile != expected or result.region != splat_region(expected, scene.film):
-        raise ApiError(422, f"body: the EXR holds tile {result.tile}, not tile {tile} ({expected})")
-    wrong_samples = refine.check_tile_samples(farm.queue, job_id, result)
-    if wrong_samples:  # rendered for another round of a refined job
-        raise ApiError(409, f"body: {wrong_samples}")
-    if result.light is not None:
-        if scene.integrator.type != "bdpt":
-            raise ApiError(422, f"body: a light image, but the job's integrator is {scene.integrator.type}, not bdpt")
+
+    def vet(path) -> TileResult:
         try:
-            result.light.check(scene.film.window())
-        except ValueError as e:
-            raise ApiError(422, f"body: {e}") from None
-    # Written before the fence is re-checked atomically: a stale writer can only
-    # replace the file with identical bytes (the RNG is keyed by pixel and sample).
-    farm.storage.put_tile(job_id, tile, data)
+            result = TileResult.read_exr(path)
+        except (ValueError, OSError) as e:
+            raise ApiError(422, f"body: not a tile result EXR: {e}") from None
+        if result.tile != expected or result.region != splat_region(expected, scene.film):
+            raise ApiError(422, f"body: the EXR holds tile {result.tile}, not tile {tile} ({expected})")
+        wrong_samples = refine.samples_mismatch(samples, result)
+        if wrong_samples:  # rendered for another round of a refined job
+            raise ApiError(409, f"body: {wrong_samples}")
+        if result.light is not None:
+            if scene.integrator.type != "bdpt":
+                raise ApiError(422, f"body: a light image, but the job's integrator is {scene.integrator.type}, not bdpt")
+            try:
+                result.light.check(scene.film.window())
+            except ValueError as e:
+                raise ApiError(422, f"body: {e}") from None
+        return result
+
+    # Stored (written once, read back from there to vet it, renamed into place only if it
+    # passes) before the fence is re-checked atomically: a stale writer can only replace
+    # the file with identical bytes (the RNG is keyed by pixel and sample).
+    result = farm.storage.put_tile_checked(job_id, tile, data, vet)
     status, done, total = farm.queue.complete(job_id, tile, fence, worker, result.seconds)
     if status == "stale":
         raise ApiError(409, f"fence: {fence} is stale (tile {tile} was taken over)")
