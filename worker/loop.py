@@ -598,7 +598,7 @@ class Worker:
         film = renderer.scene.film
         # The job's current round: samples [0, spp), or [old spp, new spp) after a refine (service/refine.py).
         # (None: the job is gone; its upload will be told so.)
-        samples = self._redis(lambda: self.queue.sample_range(task.job))
+        samples = task.samples or self._redis(lambda: self.queue.sample_range(task.job))  # read with the claim
         # A sequence's task n is tile n % len(grid) of its frame (a still's n is below len(grid)).
         result = renderer.render_tile(grid[task.tile % len(grid)], should_stop=should_stop, on_pass=on_pass, samples=samples)
 

@@ -250,8 +250,9 @@ class Queue(
         res = self.scripts.claim(args=[self.prefix, worker, self.lease_ms, self.max_attempts, int(scan), *fences, mine, ",".join(tags)])
         if res[0] == "":
             return None, res[1], res[2] if len(res) > 2 else None
-        sk, eid, jid, n, fence, attempts, ticket, kind = res
-        return Task(jid, int(n), fence, int(attempts), sk, eid, int(ticket), kind), "", None
+        sk, eid, jid, n, fence, attempts, ticket, kind, first, spp = res
+        samples = (int(first or 0), int(spp)) if spp else None
+        return Task(jid, int(n), fence, int(attempts), sk, eid, int(ticket), kind, samples), "", None
 
     def wait_for_work(self, after: str, timeout: float) -> bool:
         """Block until the doorbell rings after ``after`` (or the timeout); True if it rang."""

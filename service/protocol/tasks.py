@@ -53,6 +53,7 @@ class Task:
     entry_id: str
     ticket: int
     kind: str = "tile"
+    samples: tuple[int, int] | None = None  # the job's sample range [first, end) when claimed (None: not read)
 
     @property
     def name(self) -> str:

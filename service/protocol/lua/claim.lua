@@ -71,7 +71,10 @@ local function adopt(sk, e, takeover)
   redis.call('HDEL', tk, 'p:' .. n)
   if state == 'queued' then set_state(jid, 'running') end
   emit(jid, kind, ev(kind, n, {state = 'rendering', worker = worker, attempt = attempts}))
-  return {sk, id, jid, n, fence, tostring(attempts), ticket, kind}
+  -- The job's sample range too (its current round: service/refine.py), read with the claim:
+  -- the worker needs it for every tile, and this saves it a round trip per tile.
+  local range = redis.call('HMGET', jk, 'first_sample', 'spp')
+  return {sk, id, jid, n, fence, tostring(attempts), ticket, kind, range[1] or '0', range[2] or ''}
 end
 
 local result = nil
