@@ -267,7 +267,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--frames", type=int, default=None, help="only the sequence benchmark: this many frames (bench.farm_frames)")
     ap.add_argument("--tiles", type=int, default=20000)
     ap.add_argument("--tiny", type=int, default=128, help="film edge of the tiny-tile end-to-end run")
-    ap.add_argument("--tile-sizes", type=int, nargs="+", default=[16, 64])
+    ap.add_argument("--tile-sizes", type=int, nargs="+", default=None, help="tile edges (default 16 64; 32 with --frames)")
     ap.add_argument("--repeat", type=int, default=3, help="interleaved runs of each measurement (medians printed)")
     ap.add_argument("--scaling-spp", type=int, default=64, help="samples per pixel of the 1-thread scaling line")
     ap.add_argument(
@@ -282,10 +282,11 @@ def main(argv: list[str] | None = None) -> None:
         from bench.farm_frames import run
 
         with tempfile.TemporaryDirectory(prefix="clfarm-bench-") as t:
-            run(args.frames, args.size or 128, (args.spp or [16])[0], args.tile_sizes[-1], Path(t), repeat=args.repeat)
+            run(args.frames, args.size or 128, (args.spp or [16])[0], (args.tile_sizes or [32])[0], Path(t), repeat=args.repeat)
         return
     args.size = args.size or 512
     args.spp = args.spp or [16, 64]
+    args.tile_sizes = args.tile_sizes or [16, 64]
     with tempfile.TemporaryDirectory(prefix="clfarm-bench-") as t:
         tmp = Path(t)
         # Per-tile costs (claim, EXR encode, upload, store, complete) are paid per tile while

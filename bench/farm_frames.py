@@ -19,10 +19,13 @@ Redis), which a machine shared with other work skews less than wall time.
 from __future__ import annotations
 
 import json
+import statistics
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+from bench.farm import cpu_seconds
 
 ROOT = Path(__file__).resolve().parents[1]
 FLYTHROUGH = ROOT / "examples" / "animation" / "flythrough.json"
@@ -70,67 +73,56 @@ def in_process(scene: dict) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def _cpu_seconds(pids: list[int]) -> float:
-    """User + system CPU seconds of these processes (every thread) so far."""
-    import psutil
-
-    total = 0.0
-    for pid in pids:
-        t = psutil.Process(pid).cpu_times()
-        total += t.user + t.system
-    return total
-
-
-def through_farm(scene: dict, workers: int, tmp: Path) -> tuple[float, dict[str, float], dict]:
-    """(wall seconds, CPU seconds of the API, workers and Redis, the job) of the sequence on a local farm."""
-    from bench.farm import wait_done
-    from service.client import FarmClient
-    from service.localfarm import LocalFarm
-    from service.settings import Settings
-
-    with LocalFarm(Settings(), workers=workers, data_dir=tmp / f"frames{workers}", redis_url="") as farm:
-        with FarmClient(farm.url) as client:
-            warm = json.loads(json.dumps(scene))
-            warm["film"].update(width=32, height=32)
-            warm["integrator"]["spp"] = 1
-            warm["animation"]["end"] = warm["animation"]["start"] + 1
-            warm["shapes"] = warm["shapes"][:-1]  # other geometry: the sequence's BVH is not cached yet
-            for _ in range(workers):  # every worker builds its programs once
-                wait_done(client, client.submit(warm, no_cache=True)["id"])
-            procs = {"API": farm.api, **{f"worker {i}": w for i, w in enumerate(farm.workers)}}
-            if farm.redis is not None and farm.redis.proc is not None:
-                procs["Redis"] = farm.redis.proc
-            pids = {name: p.pid for name, p in procs.items() if p is not None}
-            t0, c0 = time.perf_counter(), {name: _cpu_seconds([pid]) for name, pid in pids.items()}
-            job = wait_done(client, client.submit(scene, no_cache=True)["id"])
-            seconds = time.perf_counter() - t0
-            return seconds, {name: _cpu_seconds([pid]) - c0[name] for name, pid in pids.items()}, job
+def _warm(scene: dict) -> dict:
+    """A one-frame job of other geometry (the sequence's BVH is not cached by it): programs built."""
+    warm = json.loads(json.dumps(scene))
+    warm["film"].update(width=32, height=32)
+    warm["integrator"]["spp"] = 1
+    warm["animation"]["end"] = warm["animation"]["start"] + 1
+    warm["shapes"] = warm["shapes"][:-1]
+    return warm
 
 
-def run(frames: int, size: int, spp: int, tile: int, tmp: Path, workers: int = 2) -> None:
+def run(frames: int, size: int, spp: int, tile: int, tmp: Path, workers: int = 2, repeat: int = 1) -> None:
+    """Print the comparison: ``repeat`` interleaved runs (in-process, farm, in-process, ...), medians."""
+    from bench.farm import BenchFarm, wait_done
+
     scene = sequence(frames, size, spp, tile)
-    ref = in_process(scene)
-    print(f"device: {ref['device']}")
+    refs, farms = [], []
+    with BenchFarm(workers, tmp) as farm:
+        warm = _warm(scene)
+        for _ in range(workers):  # every worker builds its programs once
+            wait_done(farm.client, farm.client.submit(warm, no_cache=True)["id"])
+        for _ in range(repeat):
+            refs.append(in_process(scene))
+            c0 = {name: cpu_seconds(pid) for name, pid in farm.pids.items()}
+            t0 = time.perf_counter()
+            job = wait_done(farm.client, farm.client.submit(scene, no_cache=True)["id"])
+            seconds = time.perf_counter() - t0
+            farms.append((seconds, {name: cpu_seconds(pid) - c0[name] for name, pid in farm.pids.items()}, job))
+    ref_wall = statistics.median(r["seconds"] for r in refs)
+    ref_cpu = statistics.median(r["cpu_seconds"] for r in refs)
+    wall = statistics.median(f[0] for f in farms)
+    cpu_total = statistics.median(sum(f[1].values()) for f in farms)
+    ratio = statistics.median(f[0] / r["seconds"] for f, r in zip(farms, refs, strict=True))
+    cpu_ratio = statistics.median(sum(f[1].values()) / r["cpu_seconds"] for f, r in zip(farms, refs, strict=True))
+    job = farms[-1][2]
+    print(f"device: {refs[0]['device']}")
     n_tiles = (-(-size // tile)) ** 2
     print(
-        f"fly-through, {frames} frames of {size}x{size} at {spp} spp, tiles {tile}x{tile} ({n_tiles} per frame, {frames * n_tiles} tasks):"
+        f"fly-through, {frames} frames of {size}x{size} at {spp} spp, tiles {tile}x{tile} ({n_tiles} per frame, "
+        f"{frames * n_tiles} tasks), median of {repeat}:"
     )
+    print(f"  in-process, {frames} stills (render + EXR)  {ref_wall:8.2f} s   {ref_wall / frames:.3f} s/frame   BVH builds {frames}")
     print(
-        f"  in-process, {frames} stills (render + EXR)  {ref['seconds']:8.2f} s   "
-        f"{ref['seconds'] / frames:.3f} s/frame   BVH builds {frames}"
-    )
-    seconds, cpu, job = through_farm(scene, workers, tmp)
-    extra = seconds - ref["seconds"]
-    print(
-        f"  farm, {workers} workers, one sequence job     {seconds:8.2f} s   "
-        f"{seconds / frames:.3f} s/frame   BVH builds {job['bvh_builds']}"
-        f"   overhead {100 * (seconds / ref['seconds'] - 1):+6.1f} % ({extra:+.2f} s, {1000 * extra / frames:+.1f} ms per frame)"
+        f"  farm, {workers} workers, one sequence job     {wall:8.2f} s   {wall / frames:.3f} s/frame   BVH builds {job['bvh_builds']}"
+        f"   overhead {100 * (ratio - 1):+6.1f} % ({1000 * (wall - ref_wall) / frames:+.1f} ms per frame)"
     )
     print(f"  frames done {job['frames_done']}/{job['frames']}")
-    # CPU time does not depend on what else the machine runs (wall time does: on a shared
-    # machine the farm's three processes get more of it than the one in-process loop).
-    total = sum(cpu.values())
+    # CPU time depends less on what else the machine runs (wall time does: on a shared
+    # machine the farm's processes get more of it than the one in-process loop).
+    last = farms[-1][1]
     print(
-        f"  CPU seconds: in-process {ref['cpu_seconds']:.2f}, farm {total:.2f} "
-        f"({', '.join(f'{name} {c:.2f}' for name, c in cpu.items())}): overhead {100 * (total / ref['cpu_seconds'] - 1):+.1f} %"
+        f"  CPU seconds: in-process {ref_cpu:.2f}, farm {cpu_total:.2f} "
+        f"(last run: {', '.join(f'{name} {c:.2f}' for name, c in last.items())}): overhead {100 * (cpu_ratio - 1):+.1f} %"
     )
