@@ -1,28 +1,33 @@
-"""The farm's overhead and dispatch rate.
+"""The farm's overhead, scaling and dispatch rate (docs/farm-overhead.md).
 
-``python -m bench.farm [--spp 16 64] [--size 512] [--tiles 20000] [--tile-sizes 32 64]`` prints:
+``python -m bench.farm [--spp 16 64] [--size 512] [--tile-sizes 16 64] [--repeat 3]
+[--only overhead scaling dispatch]`` prints:
 
-1. The Cornell box at SIZE×SIZE rendered in-process (`render_frame` and the
-   EXR written, as `clfarm render --in-process` does, in a subprocess of its
-   own, after a warm-up that pays the program build) vs
-   through a local farm (private Redis, the API, 1 and then 2 workers; wall
-   time from submit to the final EXR being ready, after a warm-up job):
-   overhead % (target ≤ 10 % with 2 workers) and 1 vs 2 workers, for each
-   tile size and sample count: the per-tile costs (claim, EXR encode, upload,
-   store, complete: a few ms of CPU each, on the cores that render) are fixed,
-   so short tiles pay relatively more. The absolute overhead is printed too.
-   On a 2-core machine two workers share the same cores (the local farm gives
-   each PoCL cores/workers threads), so 2 workers cannot be faster than one;
-   the figure shows what the farm's bookkeeping costs.
-2. Dispatch through one Redis: TILES tasks enqueued in one submit and
+1. overhead: the Cornell box at SIZE×SIZE rendered in-process (`render_frame` and
+   the EXR written, as `clfarm render --in-process` does, in a subprocess of its
+   own, after a warm-up that pays the program build) vs as a job on two local
+   farms that stay up for the whole run (private Redis, the API; 1 worker with
+   all the cores' PoCL threads, and 2 workers of cores/2 threads each; wall time
+   from submit to the job done, its EXR written), for each tile size and sample
+   count, REPEAT times interleaved (in-process, 1 worker, 2 workers, ...):
+   medians of the wall times, the overhead (median of each run's ratio to the
+   in-process run before it; target <= 5 % at 64 spp and 64-px tiles, <= 25 % at
+   16-px tiles) and the CPU seconds of both sides (the in-process process; the
+   farm's API, workers and Redis), which a shared machine skews far less than
+   wall time. The per-tile costs (claim, encode, upload, check, store,
+   complete) are fixed, so small tiles pay relatively more.
+2. scaling: one worker of 1 PoCL thread vs two workers of 1 thread each on the
+   same job (64-px tiles, ``--scaling-spp``), interleaved: the speed-up (target
+   >= 1.8x) and the CPU seconds.
+3. dispatch through one Redis: TILES tasks enqueued in one submit and
    claimed + completed by 1 and 2 consumer processes running the queue
-   protocol's scripts (no rendering, no HTTP): tiles/s (target ≥ 500/s).
-3. The same end to end with tiny tiles (4×4 pixels, 1 spp) through the whole
-   farm, HTTP uploads and EXR encoding included: tiles/s.
+   protocol's scripts (no rendering, no HTTP): tiles/s (target ≥ 500/s); and the
+   same end to end with tiny tiles (4×4 pixels, 1 spp) through the whole farm,
+   HTTP uploads and EXR encoding included: tiles/s.
 
 Which PoCL ran is printed first.
 
-``python -m bench.farm --frames 48 [--size 128] [--spp 16]`` runs only the
+``python -m bench.farm --frames 48 [--size 128] [--spp 16] [--tile-sizes 32]`` runs only the
 sequence benchmark instead (`bench.farm_frames`): a 48-frame camera animation
 on 2 workers vs its 48 stills rendered in-process, with the BVH builds.
 """
