@@ -265,6 +265,62 @@ def scaling(args, tmp: Path) -> None:
     print(f"  2 workers vs 1: {_median(speedups):.2f}x (target >= 1.8x; runs {', '.join(f'{x:.2f}' for x in speedups)})")
 
 
+def upload_costs(tile: int, size: int, tmp: Path) -> None:
+    """CPU milliseconds per tile of the farm's path without rendering: a worker-like loop (claim,
+    encode a tile EXR, upload it) against the real API and Redis, every tile of one job."""
+    import numpy as np
+
+    from service.localfarm import LocalFarm
+    from service.protocol.queue import Queue, connect
+    from service.protocol.tile_result import TileResult
+    from service.scene import tile_grid, validate_scene
+    from service.scene.tiles import splat_region
+    from service.settings import Settings
+    from worker.api_client import ApiClient
+
+    raw = cornell(size, 4, tile)
+    scene = validate_scene(raw)
+    grid = tile_grid(scene.film)
+    with LocalFarm(Settings(), workers=0, data_dir=tmp / f"uploads{tile}", redis_url="") as farm:
+        from service.client import FarmClient
+
+        with FarmClient(farm.url) as client:
+            client.submit(raw, no_cache=True)
+        assert farm.redis is not None and farm.redis.proc is not None and farm.api is not None
+        queue, api = Queue(connect(farm.redis.url)), ApiClient(farm.url, None, tmp / "asset-cache")
+        queue.heartbeat("bench-worker", {"host": "bench"})
+        spent = {"claim": 0.0, "encode": 0.0, "upload": 0.0}
+        api0, redis0 = cpu_seconds(farm.api.pid), cpu_seconds(farm.redis.proc.pid)
+        n = 0
+        while True:
+            c = time.process_time()
+            task, _, _ = queue.claim_for("bench-worker")
+            spent["claim"] += time.process_time() - c
+            if task is None:
+                break
+            t = grid[task.tile]
+            region = splat_region(t, scene.film)
+            rh, rw = region.height, region.width
+            result = TileResult(
+                t, region, np.full((rh, rw, 4), 0.5, np.float32), np.ones((rh, rw), np.float32),
+                np.zeros((t.height, t.width, 7), np.float32), np.full((t.height, t.width), 4, np.float32),
+                samples=t.pixels * 4, seconds=0.01,
+            )  # fmt: skip
+            result.sample_range = task.samples or (0, 4)
+            c = time.process_time()
+            exr = result.to_exr_bytes(size, size)
+            spent["encode"] += time.process_time() - c
+            c = time.process_time()
+            api.upload_tile(task.job, task.tile, task.fence, "bench-worker", exr, keep_trying=lambda: True)
+            spent["upload"] += time.process_time() - c
+            n += 1
+        time.sleep(0.5)  # the last completion's assembly
+        api_ms, redis_ms = (1000 * (cpu_seconds(p) - c0) / n for p, c0 in ((farm.api.pid, api0), (farm.redis.proc.pid, redis0)))
+        api.close()
+    worker = ", ".join(f"{k} {1000 * v / n:.2f}" for k, v in spent.items())
+    print(f"  {tile}x{tile} tiles ({n}, {len(exr)} B EXR): worker {worker}; API {api_ms:.2f}; Redis {redis_ms:.2f}")
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--size", type=int, default=None, help="film edge (default 512; 128 with --frames)")
@@ -277,9 +333,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--scaling-spp", type=int, default=64, help="samples per pixel of the 1-thread scaling line")
     ap.add_argument(
         "--only",
-        choices=("overhead", "scaling", "dispatch"),
+        choices=("overhead", "scaling", "uploads", "dispatch"),
         nargs="+",
-        default=("overhead", "scaling", "dispatch"),
+        default=("overhead", "scaling", "uploads", "dispatch"),
         help="which parts to run",
     )
     args = ap.parse_args(argv)
@@ -300,6 +356,10 @@ def main(argv: list[str] | None = None) -> None:
             overhead(args, tmp)
         if "scaling" in args.only:
             scaling(args, tmp)
+        if "uploads" in args.only:
+            print("per-tile CPU ms of claim, encode and upload, no render (a worker-like loop; the API and Redis processes):")
+            for tile in args.tile_sizes:
+                upload_costs(tile, args.size, tmp)
         if "dispatch" in args.only:
             print(f"dispatch through one Redis ({args.tiles} tasks, claim + complete scripts, no render):")
             for c in (1, 2):
