@@ -1,7 +1,7 @@
 """Tile uploads against a real API and Redis (no workers): a forged upload (a guessed
 fence, another worker's id) is a 409 that stores nothing, and a tile EXR with a
-non-finite pixel, weight or clfarm:seconds is a 422 naming it, after which the job
-still finishes (nothing was half-written)."""
+non-finite pixel, weight or clfarm:seconds is a 422 naming it that leaves no file behind,
+after which the job still finishes (nothing was half-written)."""
 
 from __future__ import annotations
 
@@ -86,6 +86,10 @@ def test_non_finite_values_in_a_tile_are_a_422_and_the_job_still_finishes(api_fa
     assert r.status_code == 422 and field in r.json()["detail"], r.text
     job = api_farm.client.job(jid)
     assert job["state"] == "running" and job["tiles"][0]["state"] == "rendering" and job["counts"]["done"] == 0
+    # The upload was vetted from the temporary file it was written to: that is gone, and no tile was stored.
+    tiles = api_farm.data / "jobs" / jid / "tiles"
+    assert not (tiles.is_dir() and list(tiles.iterdir())), list(tiles.iterdir())
     r = put(api_farm, jid, 0, task.fence, "w1", tile_exr(scene, 0))
     assert r.status_code == 200 and r.json()["status"] == "finalize", r.text
+    assert [p.name for p in tiles.iterdir()] == ["0.exr"]  # stored under its name, nothing else left
     assert api_farm.wait_job(jid, timeout=60)["state"] == "done"
