@@ -64,3 +64,18 @@ def test_a_non_finite_value_is_written_as_is_and_refused_on_reading():
     result.sum_w[2, 3] = np.nan
     with pytest.raises(ValueError, match="channel W: non-finite value at pixel"):
         TileResult.from_exr_bytes(result.to_exr_bytes(32, 32))
+
+
+def test_an_attribute_name_over_31_bytes_sets_the_long_names_flag_and_reads_back():
+    result = random_result(np.random.default_rng(5), 0, 0, 4, 4, 1, (0, 2))
+    name = "clfarm:" + "x" * 40
+    result.attributes = {name: "long"}
+
+    def attribute(path: str):
+        inp = oiio.ImageInput.open(path)
+        try:
+            return inp.spec().getattribute(name)
+        finally:
+            inp.close()
+
+    assert bytes_to_file(result.to_exr_bytes(8, 8), attribute, ".exr") == "long"

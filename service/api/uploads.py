@@ -41,7 +41,16 @@ def fence_query():
     return Query(..., pattern=FENCE_PATTERN, description="the fence token the claim returned (16 hex digits)")
 
 
-def fence_is_current(farm, job_id: str, task: int, fence: str, worker: str, kind: str, label: str, known=None) -> bool:
+def fence_is_current(
+    farm,
+    job_id: str,
+    task: int,
+    fence: str,
+    worker: str,
+    kind: str,
+    label: str,
+    known: tuple[str | None, str | None, str | None] | None = None,
+) -> bool:
     """True to go on storing; False if this claim completed the task already (a duplicate delivery).
 
     ``known``: the task's (state, fence, claimant) read already (`Queue.upload_check`)."""

@@ -6,7 +6,7 @@ tile went through a temporary file, the library's set-up and a read back:
 about 1.4–1.9 ms of CPU per tile, on the cores that render. The format of a
 tile is fixed and simple (OpenEXR 2 file layout, "Technical Introduction"):
 
-    magic 76 2f 31 01, version 2 (int32, no flags)
+    magic 76 2f 31 01, version 2 (int32; flag 0x400 when a name is over 31 bytes)
     header: attributes ``name\\0 type\\0 size(int32) value``, ended by a 0 byte
     offset table: one uint64 per scanline (uncompressed: one line per block)
     scanlines: ``y(int32) size(int32)``, then each channel's row, channels sorted by name
@@ -22,7 +22,8 @@ import struct
 
 import numpy as np
 
-_MAGIC = b"\x76\x2f\x31\x01" + struct.pack("<i", 2)
+_MAGIC = b"\x76\x2f\x31\x01"
+_VERSION, _LONG_NAMES = 2, 0x400  # the version field's flag: an attribute or channel name over 31 bytes
 _FLOAT = 2  # EXR pixel type FLOAT (32-bit)
 
 
@@ -67,8 +68,10 @@ def exr_bytes(
         )
         + b"\0"
     )
+    long_names = any(len(n.encode()) > 31 for n in (*channels, *attributes))
+    magic = _MAGIC + struct.pack("<i", _VERSION | (_LONG_NAMES if long_names else 0))
     line = 8 + 4 * w * c  # y, size, then the channels' rows
-    start = len(_MAGIC) + len(header) + 8 * h
+    start = len(magic) + len(header) + 8 * h
     offsets = (start + line * np.arange(h, dtype="<u8")).astype("<u8")
     # Each scanline as int32 words: y, byte count, then channel-major rows of float32 bits.
     lines = np.empty((h, 2 + w * c), "<i4")
@@ -76,4 +79,4 @@ def exr_bytes(
     lines[:, 1] = 4 * w * c
     rows = np.ascontiguousarray(pixels[:, :, order].transpose(0, 2, 1), dtype="<f4")  # (h, c, w)
     lines[:, 2:] = rows.reshape(h, c * w).view("<i4")
-    return _MAGIC + header + offsets.tobytes() + lines.tobytes()
+    return magic + header + offsets.tobytes() + lines.tobytes()
