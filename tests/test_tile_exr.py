@@ -66,7 +66,8 @@ def test_a_non_finite_value_is_written_as_is_and_refused_on_reading():
         TileResult.from_exr_bytes(result.to_exr_bytes(32, 32))
 
 
-def test_an_attribute_name_over_31_bytes_sets_the_long_names_flag_and_reads_back():
+def test_an_attribute_name_over_31_bytes_reads_back():
+    # (the file then carries the long-names flag; this OpenEXR also reads it without, so only the read back is checked)
     result = random_result(np.random.default_rng(5), 0, 0, 4, 4, 1, (0, 2))
     name = "clfarm:" + "x" * 40
     result.attributes = {name: "long"}
