@@ -161,6 +161,7 @@ def main(argv=None) -> int:
     ap.add_argument("--triangles", type=int, default=1_000_000, help="mesh size (about)")
     ap.add_argument("--rays", type=int, default=1_000_000, help="rays per kind")
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--mesh", default="terrain", help="terrain (terrain_with_rocks) or a bench/meshes.py MESHES kind: statue, sphere")
     ap.add_argument("--repeats", type=int, default=2, help="timed runs of each query, ours and Embree's (best is kept)")
     ap.add_argument(
         "--wg-method",
@@ -196,7 +197,7 @@ def main(argv=None) -> int:
 
         os.environ["POCL_CACHE_DIR"] = str(get_settings().pocl_cache_dir) + f"-{args.wg_method}"
 
-    from bench.meshes import terrain_with_rocks
+    from bench.meshes import MESHES, terrain_with_rocks
     from worker.device import default_device
     from worker.geometry import GeometryBuffers, RayQueries
 
@@ -205,8 +206,14 @@ def main(argv=None) -> int:
     print(f"wg method: {os.environ.get('POCL_WORK_GROUP_METHOD', '(PoCL default)')}, local size {dev.local_size}")
 
     t0 = time.perf_counter()
-    tris = terrain_with_rocks(args.triangles, seed=args.seed)
-    print(f"mesh     : {len(tris):,} triangles (terrain_with_rocks, seed {args.seed}), generated in {time.perf_counter() - t0:.2f} s")
+    if args.mesh == "terrain":
+        tris = terrain_with_rocks(args.triangles, seed=args.seed)
+    elif args.mesh in MESHES:
+        v, f = MESHES[args.mesh][0](args.triangles)
+        tris = np.asarray(v, np.float32)[f]
+    else:
+        ap.error(f"--mesh: unknown mesh {args.mesh!r} (terrain, {', '.join(MESHES)})")
+    print(f"mesh     : {len(tris):,} triangles ({args.mesh}, seed {args.seed}), generated in {time.perf_counter() - t0:.2f} s")
     opts = {}
     if args.packet_width:
         opts["packet_width"] = args.packet_width

@@ -42,7 +42,13 @@
 
 inline PKF pk_abs(PKF x) { return PK_AS_F(PK_AS_I(x) & (PKI)(0x7FFFFFFF)); }
 
+// Whether any lane of m has its sign bit set (one vmovmskps with AVX).
 inline bool pk_any(PKI m) {
+#if GEOM_PACKET_W == 8 && defined(__AVX__)
+    return __builtin_ia32_movmskps256(as_float8(m)) != 0;
+#elif GEOM_PACKET_W == 4 && defined(__AVX__)
+    return __builtin_ia32_movmskps(as_float4(m)) != 0;
+#else
 #if GEOM_PACKET_W == 8
     const int4 a = m.lo | m.hi;
 #else
@@ -50,6 +56,23 @@ inline bool pk_any(PKI m) {
 #endif
     const int2 b = a.lo | a.hi;
     return (b.x | b.y) < 0;
+#endif
+}
+
+// The lowest lane of m set (m has at least one lane set).
+inline int pk_lowest_lane(PKI m) {
+#if GEOM_PACKET_W == 8 && defined(__AVX__)
+    return __builtin_ctz(__builtin_ia32_movmskps256(as_float8(m)));
+#elif GEOM_PACKET_W == 4 && defined(__AVX__)
+    return __builtin_ctz(__builtin_ia32_movmskps(as_float4(m)));
+#else
+    union { PKI v; int a[GEOM_PACKET_W]; } u;
+    u.v = m;
+    int l = 0;
+    for (int i = GEOM_PACKET_W - 1; i >= 0; --i)
+        if (u.a[i]) l = i;
+    return l;
+#endif
 }
 
 inline float pk_hmin(PKF v) {

@@ -87,11 +87,17 @@ inline int8 bvh_node_test(__global const float* restrict nb, const BvhRay* r, fl
     return (n <= f * BVH_BOX_EXPAND) & (ch != (int8)(BVH_EMPTY_REF));
 }
 
+// The lanes of a mask (all-ones / zero lanes) as bits. One vmovmskps where the target
+// has AVX: the portable OR-reduction is ~8 instructions per node visit.
 inline int bvh_bits(int8 m) {
+#ifdef __AVX__
+    return __builtin_ia32_movmskps256(as_float8(m));
+#else
     const int8 b = m & (int8)(1, 2, 4, 8, 16, 32, 64, 128);
     const int4 c = b.lo | b.hi;
     const int2 e = c.lo | c.hi;
     return e.x | e.y;
+#endif
 }
 
 #define bvh_lowest_lane(bits) __builtin_ctz(bits)

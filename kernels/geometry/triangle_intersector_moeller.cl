@@ -116,9 +116,7 @@ inline bool mt_pk_nearest(const mt_pkHit* h, float t_max, float* best, int* lane
     PkLanes tm, dl;
     tm.v = ok ? th : (PKF)(RAY_TMAX_F);
     *best = pk_hmin(tm.v);
-    int l = 0;
-    for (int i = GEOM_PACKET_W - 1; i >= 0; --i)
-        if (tm.a[i] == *best) l = i;
+    const int l = pk_lowest_lane(tm.v == (PKF)(*best));
     *lane = l;
     dl.v = h->det;
     *inv = 1.0f / dl.a[l];
