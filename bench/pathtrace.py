@@ -82,6 +82,30 @@ Figures before parallelograms (this machine, shared): ours 2.5-2.9 Ms/CPU-s, Mit
 scalar_rgb 0.66-0.68, llvm_ad_rgb 1.70-1.76. With them, --spp 128: ours 4.0 Ms/CPU-s,
 6.4-7.3 Ms/s wall; 1.64-2.03x llvm_ad_rgb in wall samples/s and 2.09-2.27x per
 CPU-second; the spread is the machine's (other runs), not the renderer's.
+
+Mesh-heavy scenes (issue 13; Mitsuba's llvm_ad_rgb runs here with Debian's libLLVM 19,
+LLVM_CANDIDATES): ``python -m bench.meshes --kinds statue`` then ``--scene
+statue-100k-diffuse.json --spp 16 --rounds 3`` and the same for statue-1300k-glossy.json.
+Measured 2026-12-17 on PyPI's PoCL 3.0-rc2 at load average 10-25 (eight engineers on two
+cores: per-CPU-second figures are depressed and spread +-20 %, ratios are per round with
+the renderers interleaved; "before" = the tree before the vmovmskps change in
+kernels/geometry, "after" = with it), ours / llvm_ad_rgb per CPU-second:
+- statue 99,768 triangles, diffuse: before 1.09x (ours 0.497, llvm 0.455 Ms/CPU-s; the only
+  round where both ran), after 1.14x, 1.07x, 0.97x (ours 0.46-0.54, llvm 0.46-0.47).
+- statue 1.3M triangles, gold conductor: before 0.97x, 0.66x, 0.63x (ours 0.36-0.38, llvm
+  0.39-0.57), after 0.73x, 0.70x (ours 0.38-0.40, llvm 0.52-0.57).
+- Cornell box: before 1.43x, 1.29x, 1.60x (64 spp), after 1.49x, 1.35x (32 spp); ours
+  1.04-1.20 Ms/CPU-s here against 4.0 on a quiet machine, so the box's 2.0-2.4x of quiet
+  runs is not comparable with these.
+The 2x target over llvm_ad_rgb on meshes is not reached: the change is within the noise.
+Where the time goes (perf, statue 100k, 32 spp, the render process): the path kernel is
+61 % of the samples, and of those ~64 % are the per-lane BVH queries (bvh_trace 25 %,
+bvh_occluded_at 19 %, the Cornell walls' parallelogram leaf 12 %, triangle packets 6 %),
+the rest shading, sampling and the film; within bvh_trace the first row load of a node
+takes ~10 % of its samples (memory latency, not arithmetic). Even free traversal would
+make the kernel at most ~2.8x faster, so 2x llvm_ad_rgb needs both a faster traversal
+(hiding node-load latency: two rays in flight per work-item, or sorted secondary rays)
+and cheaper shading.
 """
 
 from __future__ import annotations

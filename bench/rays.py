@@ -2,6 +2,7 @@
 
     python -m bench.rays                      # ~1M triangles, 1M rays per kind
     python -m bench.rays --triangles 100000 --rays 200000
+    python -m bench.rays --mesh statue --triangles 100000 --no-embree   # a bench/meshes.py mesh
     python -m bench.rays --pocl pypi          # or debian: pick the PoCL (both may be installed)
 
 Prints the OpenCL platform that ran, the BVH build time of the generated mesh
@@ -30,6 +31,15 @@ so compare per CPU-second; 1M triangles, 1M rays; ratios ours / Embree):
   - float8 packets of 8 triangles, leaves <= 8: +22 % / +13 % / +8 %
   - prefetching the entered children when two or more: +20 % / 0 / +16 %
   - optimal SAH collapse (DP) instead of greedy: 26k instead of 40k nodes, +5-10 %
+  - lane masks to bits by one vmovmskps (AVX builtin, inline on both PoCLs) instead of
+    OR reductions, at every node visit and packet test (issue 13): statue mesh
+    (--mesh statue --triangles 100000, 300k rays), medians of 5 interleaved runs at load
+    average 13-20, base -> this: primary 8.36 -> 7.80, incoherent 1.33 -> 1.31, shadow
+    1.64 -> 1.79 Mr/CPU-s: within this machine's noise (+-20 % run to run) except perhaps
+    shadow rays; kept as fewer instructions per node visit (the hot loop is bound by the
+    node loads: perf puts ~10 % of bvh_trace's samples on the first row load).
+  - forcing tri_packet_closest inline (always_inline, hit state in registers): no gain
+    (medians of 3: primary 6.4 against the base's 7.3, incoherent 1.0 and 1.0), dropped.
   tried and dropped: 8-bit quantized 128-byte nodes (-11 % primary, 0 incoherent,
   -4 % shadow); distance-sorted any-hit (-6 % shadow); leaves <= 6 (-20 %) or 16
   (same as 8); packets of 4 with leaves of 8 (+3 %, below float8); 12 or 32 SAH bins
