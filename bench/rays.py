@@ -33,11 +33,11 @@ so compare per CPU-second; 1M triangles, 1M rays; ratios ours / Embree):
   - optimal SAH collapse (DP) instead of greedy: 26k instead of 40k nodes, +5-10 %
   - lane masks to bits by one vmovmskps (AVX builtin, inline on both PoCLs) instead of
     OR reductions, at every node visit and packet test (issue 13): statue mesh
-    (--mesh statue --triangles 100000, 300k rays), medians of 5 interleaved runs at load
-    average 13-20, base -> this: primary 8.36 -> 7.80, incoherent 1.33 -> 1.31, shadow
-    1.64 -> 1.79 Mr/CPU-s: within this machine's noise (+-20 % run to run) except perhaps
-    shadow rays; kept as fewer instructions per node visit (the hot loop is bound by the
-    node loads: perf puts ~10 % of bvh_trace's samples on the first row load).
+    (--mesh statue --triangles 100000, 200k-300k rays), medians of 8 interleaved runs at
+    load average 13-20, base -> this: primary 8.35 -> 8.12, incoherent 1.27 -> 1.29,
+    shadow 1.61 -> 1.74 Mr/CPU-s: all within this machine's noise (+-20 % run to run);
+    kept as fewer instructions per node visit (the hot loop is bound by the node loads:
+    perf puts ~10 % of bvh_trace's samples on the first row load).
   - forcing tri_packet_closest inline (always_inline, hit state in registers): no gain
     (medians of 3: primary 6.4 against the base's 7.3, incoherent 1.0 and 1.0), dropped.
   tried and dropped: 8-bit quantized 128-byte nodes (-11 % primary, 0 incoherent,
