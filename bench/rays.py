@@ -2,6 +2,7 @@
 
     python -m bench.rays                      # ~1M triangles, 1M rays per kind
     python -m bench.rays --triangles 100000 --rays 200000
+    python -m bench.rays --mesh statue --triangles 100000 --no-embree   # a bench/meshes.py mesh
     python -m bench.rays --pocl pypi          # or debian: pick the PoCL (both may be installed)
 
 Prints the OpenCL platform that ran, the BVH build time of the generated mesh
@@ -30,6 +31,15 @@ so compare per CPU-second; 1M triangles, 1M rays; ratios ours / Embree):
   - float8 packets of 8 triangles, leaves <= 8: +22 % / +13 % / +8 %
   - prefetching the entered children when two or more: +20 % / 0 / +16 %
   - optimal SAH collapse (DP) instead of greedy: 26k instead of 40k nodes, +5-10 %
+  - lane masks to bits by one vmovmskps (AVX builtin, inline on both PoCLs) instead of
+    OR reductions, at every node visit and packet test (issue 13): statue mesh
+    (--mesh statue --triangles 100000, 200k-300k rays), medians of 8 interleaved runs at
+    load average 13-20, base -> this: primary 8.35 -> 8.12, incoherent 1.27 -> 1.29,
+    shadow 1.61 -> 1.74 Mr/CPU-s: all within this machine's noise (+-20 % run to run);
+    kept as fewer instructions per node visit (the hot loop is bound by the node loads:
+    perf puts ~10 % of bvh_trace's samples on the first row load).
+  - forcing tri_packet_closest inline (always_inline, hit state in registers): no gain
+    (medians of 3: primary 6.4 against the base's 7.3, incoherent 1.0 and 1.0), dropped.
   tried and dropped: 8-bit quantized 128-byte nodes (-11 % primary, 0 incoherent,
   -4 % shadow); distance-sorted any-hit (-6 % shadow); leaves <= 6 (-20 %) or 16
   (same as 8); packets of 4 with leaves of 8 (+3 %, below float8); 12 or 32 SAH bins
@@ -161,6 +171,7 @@ def main(argv=None) -> int:
     ap.add_argument("--triangles", type=int, default=1_000_000, help="mesh size (about)")
     ap.add_argument("--rays", type=int, default=1_000_000, help="rays per kind")
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--mesh", default="terrain", help="terrain (terrain_with_rocks) or a bench/meshes.py MESHES kind: statue, sphere")
     ap.add_argument("--repeats", type=int, default=2, help="timed runs of each query, ours and Embree's (best is kept)")
     ap.add_argument(
         "--wg-method",
@@ -196,7 +207,7 @@ def main(argv=None) -> int:
 
         os.environ["POCL_CACHE_DIR"] = str(get_settings().pocl_cache_dir) + f"-{args.wg_method}"
 
-    from bench.meshes import terrain_with_rocks
+    from bench.meshes import MESHES, terrain_with_rocks
     from worker.device import default_device
     from worker.geometry import GeometryBuffers, RayQueries
 
@@ -205,8 +216,14 @@ def main(argv=None) -> int:
     print(f"wg method: {os.environ.get('POCL_WORK_GROUP_METHOD', '(PoCL default)')}, local size {dev.local_size}")
 
     t0 = time.perf_counter()
-    tris = terrain_with_rocks(args.triangles, seed=args.seed)
-    print(f"mesh     : {len(tris):,} triangles (terrain_with_rocks, seed {args.seed}), generated in {time.perf_counter() - t0:.2f} s")
+    if args.mesh == "terrain":
+        tris = terrain_with_rocks(args.triangles, seed=args.seed)
+    elif args.mesh in MESHES:
+        v, f = MESHES[args.mesh][0](args.triangles)
+        tris = np.asarray(v, np.float32)[f]
+    else:
+        ap.error(f"--mesh: unknown mesh {args.mesh!r} (terrain, {', '.join(MESHES)})")
+    print(f"mesh     : {len(tris):,} triangles ({args.mesh}, seed {args.seed}), generated in {time.perf_counter() - t0:.2f} s")
     opts = {}
     if args.packet_width:
         opts["packet_width"] = args.packet_width
