@@ -149,13 +149,18 @@ class CompiledScene:
         rec = np.zeros((len(self.tri_uvs), scene_records.TRI_UV.words), np.float32)
         rec[:, _UV : _UV + 6] = self.tri_uvs.reshape(-1, 6)
         if len(rec):
-            uv = self.tri_uvs.astype(np.float64)
-            duv1, duv2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
-            uv_area = 0.5 * np.abs(duv1[:, 0] * duv2[:, 1] - duv1[:, 1] * duv2[:, 0])
-            p = self.triangles.astype(np.float64)
-            area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                rec[:, _UV_PER_WORLD] = np.where(area > 0, np.sqrt(uv_area / area), 0.0)
+            uv = self.tri_uvs
+            # float64 component by component (as triangle_normals); the world areas only where
+            # the (u, v) area is not 0: elsewhere the ratio is 0 (a mesh without uvs: everywhere)
+            du1u, du1v = uv[:, 1, 0].astype(np.float64) - uv[:, 0, 0], uv[:, 1, 1].astype(np.float64) - uv[:, 0, 1]
+            du2u, du2v = uv[:, 2, 0].astype(np.float64) - uv[:, 0, 0], uv[:, 2, 1].astype(np.float64) - uv[:, 0, 1]
+            uv_area = 0.5 * np.abs(du1u * du2v - du1v * du2u)
+            some = np.flatnonzero(uv_area > 0)
+            if len(some):
+                p = self.triangles[some].astype(np.float64)
+                area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    rec[some, _UV_PER_WORLD] = np.where(area > 0, np.sqrt(uv_area[some] / area), 0.0)
         rows = self.tangent_rows if self.tangent_rows is not None else np.full(len(rec), -1, np.int32)
         rec[:, _TANGENTS] = np.asarray(rows, np.int32).view(np.float32)
         return rec
@@ -344,8 +349,13 @@ def luminance(rgb) -> float:
     return 0.2126 * rgb[0] + 0.7152 * rgb[1] + 0.0722 * rgb[2]
 
 
-def _shape_triangles(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
-    """(n, 3, 3) object-space triangles, optional (n, 3, 3) vertex normals, (n, 3, 2) vertex (u, v)."""
+_BOX_FACES = (4 * np.arange(len(_BOX_QUADS)))[:, None, None] + _QUAD_TRIS[None]  # (6, 2, 3) corner rows
+
+
+def _shape_mesh(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
+    """Object space, indexed: (v, 3) vertices, (n, 3) faces, optional (v, 3) vertex normals, and the
+    (n, 3, 2) (u, v) of each triangle's corners. Indexed so that the world transform runs once per
+    vertex, not three times per triangle (a mesh has about half as many vertices as triangles)."""
     if isinstance(shape, Terrain) and shape.points is None:  # a CSV or .npy of the points, checked as the API checks it
         from service.settings import get_settings
 
@@ -353,10 +363,10 @@ def _shape_triangles(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarr
         assert shape.format is not None  # the contract fills it in from the file's suffix
         points = load_points(assets.source_bytes(shape.file, shape.asset), shape.format, limits.max_triangles, limits.max_coordinate)
         tv, tf, tn, tuv = tessellate_terrain(points)
-        return tv[tf], tn[tf], tuv[tf]
+        return tv, tf, tn, tuv[tf]
     if needs_tessellation(shape):  # smooth shapes, terrains, quads and subdivision: worker/tessellation
         tv, tf, tn, tuv = tessellate_shape(shape, scene)
-        return tv[tf], tn[tf], tuv[tf]
+        return tv, tf, tn, tuv[tf]
     if isinstance(shape, Mesh):
         n: np.ndarray | None
         uv: np.ndarray | None
@@ -369,16 +379,16 @@ def _shape_triangles(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarr
             assert shape.format is not None  # the contract fills it in from the file's suffix
             mesh = load_mesh(assets.source_bytes(shape.file, shape.asset), shape.format)
             v, f, n, uv = mesh.vertices, mesh.faces, mesh.normals, mesh.uvs
-        uvs = uv[f] if uv is not None else np.zeros((len(f), 3, 2))
-        return v[f], (n[f] if n is not None else None), uvs
+        uvs = uv[f] if uv is not None else np.zeros((len(f), 3, 2), np.float32)  # (zeros: exact in float32)
+        return v, f, n, uvs
     if isinstance(shape, Rectangle):
-        return _RECT[_QUAD_TRIS], None, _QUAD_UVS
+        return _RECT, _QUAD_TRIS, None, _QUAD_UVS
     if isinstance(shape, Quad):
-        return np.asarray(shape.vertices, np.float64)[_QUAD_TRIS], None, _QUAD_UVS
+        return np.asarray(shape.vertices, np.float64), _QUAD_TRIS, None, _QUAD_UVS
     if isinstance(shape, Box):
         lo, hi = np.asarray(shape.min), np.asarray(shape.max)
         corners = lo + _BOX_QUADS * (hi - lo)
-        return corners[:, _QUAD_TRIS].reshape(-1, 3, 3), None, np.tile(_QUAD_UVS, (len(_BOX_QUADS), 1, 1))
+        return corners.reshape(-1, 3), _BOX_FACES.reshape(-1, 3), None, np.tile(_QUAD_UVS, (len(_BOX_QUADS), 1, 1))
     raise TypeError(type(shape))
 
 
@@ -458,44 +468,44 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
             spheres.append((*c, r))
             sphere_info.append((mat, -1, emission, flags))
             continue
-        tris, nrms, uvs = _shape_triangles(shape, assets, scene)
+        verts, faces, vnrms, uvs = _shape_mesh(shape, assets, scene)
         matrix = shape.matrix()
         given_tangents = None
         if isinstance(shape, Mesh) and shape.tangents is not None and not needs_tessellation(shape):
-            faces = np.asarray(shape.indices, np.int64)
             given_tangents = transform_tangents(matrix, np.asarray(shape.tangents, np.float64)[faces].reshape(-1, 4)).reshape(-1, 3, 4)
-        world = transform_points(matrix, tris.reshape(-1, 3)).reshape(-1, 3, 3)
-        normals = None
-        if nrms is not None:
-            normals = transform_normals(matrix, nrms.reshape(-1, 3)).reshape(-1, 3, 3)
         # A mirroring transform reverses the winding; swap to keep the front side where M sends it.
         flip = (np.linalg.det(matrix[:3, :3]) < 0) != shape.flip_normals
         if flip:
-            world = world[:, [0, 2, 1]]
+            faces = faces[:, [0, 2, 1]]
             uvs = uvs[:, [0, 2, 1]]
             if given_tangents is not None:
                 given_tangents = given_tangents[:, [0, 2, 1]]
-            if normals is not None:
-                normals = normals[:, [0, 2, 1]]
-        if shape.flip_normals and normals is not None:
-            normals = -normals
-        nrm4 = np.zeros((len(world), 3, 4), np.float32)
-        if normals is not None:
+        # Per vertex, then gathered per corner: the same values as transforming every corner
+        # (each row's product is its own), a third of the arithmetic and no (n, 3, 3) float64 copy.
+        world_v = transform_points(matrix, verts)
+        world32 = world_v.astype(np.float32)[faces]
+        nrm4 = np.zeros((len(faces), 3, 4), np.float32)
+        normals = None
+        if vnrms is not None:
+            normals = transform_normals(matrix, vnrms)[faces]
+            if shape.flip_normals:
+                normals = -normals
             nrm4[..., :3] = normals
             nrm4[..., 3] = 1.0
+        world = world32  # (n, 3, 3) float32
         if isinstance(shape, (Rectangle, Quad, Box)):
             # _QUAD_TRIS: (p0, p1, p2), (p0, p2, p3); swapped winding: (p0, p2, p1), (p0, p3, p2),
             # the same form with the triangles' roles exchanged
             j = n_tris + 2 * np.arange(len(world) // 2)
             pair_chunks.append(np.stack([j + 1, j] if flip else [j, j + 1], 1))
         n_tris += len(world)
-        tri_chunks.append(world.astype(np.float32))
+        tri_chunks.append(world32)
         tangents = None
         if needs_tangents(models[mat]):
-            tangents = given_tangents if given_tangents is not None else vertex_tangents(world, normals, uvs)
+            tangents = given_tangents if given_tangents is not None else vertex_tangents(world_v[faces], normals, uvs)
         tan_chunks.append(tangents)
         nrm_chunks.append(nrm4)
-        uv_chunks.append(uvs.astype(np.float32))
+        uv_chunks.append(np.asarray(uvs, np.float32))
         info = np.empty((len(world), 4), np.int32)
         info[:] = (mat, -1, emission, flags)
         info_chunks.append(info)
