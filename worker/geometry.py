@@ -33,6 +33,7 @@ import numpy as np
 from kernels.layout.kernel_args import GEOMETRY_PARAMS
 
 from .bvh.build import BVH, EMPTY_REF, build_bvh
+from .zero_copy import read_only_buffer
 
 # Padding for empty buffers: OpenCL has no zero-sized buffers.
 _DUMMY = np.zeros(64, np.float32)
@@ -201,30 +202,29 @@ class GeometryBuffers:
         return () if self.bvh.packet_width == 8 else (f"-DGEOM_PACKET_W={self.bvh.packet_width}",)
 
     def drop_host_buffers(self) -> None:
-        """Free the host copies of the BVH buffers once they are on the device (a CPU
-        device holds its own copy: keeping both doubles the largest buffers of a mesh
-        scene). `upload` refuses afterwards; the statistics and bounds stay."""
+        """Let go of the host BVH arrays once they are on the device (the buffers hold what
+        they read: on a CPU device the aligned arrays themselves, worker/zero_copy.py; the
+        builder's unaligned output is freed here). `upload` refuses afterwards; the
+        statistics and bounds stay."""
         self.bvh.nodes = self.bvh.prims = np.zeros(0, np.float32)
         self.host_dropped = True
 
     def upload(self, device, masks: np.ndarray | None = None) -> DeviceGeometry:
         """The BVH on the device; `masks` the scene's alpha masks (worker/alpha_masks.py), read
         only by programs built with -DGEOM_ALPHA_MASKS (`alpha_mask_options`)."""
-        import pyopencl as cl
-
         if self.host_dropped:
             raise RuntimeError("the host BVH buffers were dropped after the first upload")
 
         # the kernels load node rows and packets as aligned float8 vectors
         if int(device.device.mem_base_addr_align) < 256:
             raise RuntimeError("the OpenCL device aligns buffers to less than 32 bytes")
-        mf = cl.mem_flags
         nodes = self.bvh.nodes if self.bvh.nodes.size else _DUMMY
         prims = self.bvh.prims if self.bvh.prims.size else _DUMMY
-        nb = cl.Buffer(device.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=nodes)
-        pb = cl.Buffer(device.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=prims)
+        # over the host arrays (worker/zero_copy.py): on PoCL no second copy; aligned ones are used as they are
+        nb = read_only_buffer(device.ctx, nodes, np.float32)
+        pb = read_only_buffer(device.ctx, prims, np.float32)
         mask_data = np.ascontiguousarray(masks, np.float32) if masks is not None and masks.size else _DUMMY
-        mb = cl.Buffer(device.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=mask_data)
+        mb = read_only_buffer(device.ctx, mask_data, np.float32)
         args = GeometryArgs(
             GEOMETRY_PARAMS.bind(
                 {

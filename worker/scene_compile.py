@@ -53,6 +53,7 @@ from .tangents import transform_tangents, vertex_tangents
 from .tessellation import needs_tessellation, tessellate_shape
 from .tessellation.terrain import tessellate_terrain
 from .texture_atlas import TextureAtlas
+from .zero_copy import aligned_empty, aligned_zeros
 
 # The device codes and records (kernels/layout/): the contract names types, the worker codes them.
 LIGHT_TRIANGLE, LIGHT_SPHERE, LIGHT_POINT, LIGHT_ENVIRONMENT, LIGHT_SPOT, LIGHT_DIRECTIONAL = (
@@ -146,7 +147,7 @@ class CompiledScene:
     def tri_uv_records(self) -> np.ndarray:
         """(n, 8) float32 of kernels/scene/scene_data.cl: the vertices' (u, v), then the
         (u, v) units per world unit, sqrt(uv area / area) (0 for a degenerate triangle), 0."""
-        rec = np.zeros((len(self.tri_uvs), scene_records.TRI_UV.words), np.float32)
+        rec = aligned_zeros((len(self.tri_uvs), scene_records.TRI_UV.words), np.float32)
         rec[:, _UV : _UV + 6] = self.tri_uvs.reshape(-1, 6)
         if len(rec):
             uv = self.tri_uvs
@@ -297,7 +298,7 @@ def lane_tables(
 def triangle_normals(triangles: np.ndarray, tri_normals: np.ndarray) -> np.ndarray:
     """(n, 4) float32: each triangle's unit geometric normal (the side its winding faces), w = 1
     where it has shading normals. Degenerate triangles get (0, 0, 1)."""
-    out = np.zeros((len(triangles), 4), np.float32)
+    out = aligned_zeros((len(triangles), 4), np.float32)
     if len(triangles):
         # float64 component by component: the same values as np.cross and np.linalg.norm, in a
         # third of their time on a million triangles (no (n, 3) temporaries to stride over)
@@ -390,6 +391,18 @@ def _shape_mesh(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarray, n
         corners = lo + _BOX_QUADS * (hi - lo)
         return corners.reshape(-1, 3), _BOX_FACES.reshape(-1, 3), None, np.tile(_QUAD_UVS, (len(_BOX_QUADS), 1, 1))
     raise TypeError(type(shape))
+
+
+def _joined(chunks: list[np.ndarray], row_shape: tuple, dtype) -> np.ndarray:
+    """np.concatenate(chunks) into a new aligned array (worker/zero_copy.py: a device buffer
+    can be made over it without a copy); the list is emptied as its chunks are copied."""
+    out = aligned_empty((sum(len(c) for c in chunks), *row_shape), dtype)
+    at = 0
+    while chunks:
+        c = chunks.pop(0)
+        out[at : at + len(c)] = c
+        at += len(c)
+    return out
 
 
 def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_texels: int | None = None) -> CompiledScene:
@@ -510,12 +523,15 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
         info[:] = (mat, -1, emission, flags)
         info_chunks.append(info)
         owner_chunks.append(np.full(len(world), si, np.int32))
+        del world, world32, world_v, nrm4, normals, uvs, info, verts, faces, vnrms  # the chunks hold what is kept
 
-    triangles = np.concatenate(tri_chunks) if tri_chunks else np.zeros((0, 3, 3), np.float32)
-    tri_normals = np.concatenate(nrm_chunks) if nrm_chunks else np.zeros((0, 3, 4), np.float32)
-    tri_uvs = np.concatenate(uv_chunks) if uv_chunks else np.zeros((0, 3, 2), np.float32)
-    tri_info = np.concatenate(info_chunks) if info_chunks else np.zeros((0, 4), np.int32)
-    owner = np.concatenate(owner_chunks) if owner_chunks else np.zeros((0,), np.int32)
+    # each joined array's chunks let go before the next is joined: a mesh scene's peak memory
+    chunk_lengths = [len(c) for c in tri_chunks]
+    triangles = _joined(tri_chunks, (3, 3), np.float32)
+    tri_normals = _joined(nrm_chunks, (3, 4), np.float32)
+    tri_uvs = _joined(uv_chunks, (3, 2), np.float32)
+    tri_info = _joined(info_chunks, (4,), np.int32)
+    owner = _joined(owner_chunks, (), np.int32)
     pairs = find_parallelograms(triangles, np.concatenate(pair_chunks)) if pair_chunks else np.zeros((0, 2), np.int32)
     spheres_a = np.asarray(spheres, np.float32).reshape(-1, 4)
     sphere_info_a = np.asarray(sphere_info, np.int32).reshape(-1, 4)
@@ -546,9 +562,9 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
     tri_tangents, tangent_rows = np.zeros((0, 3, 4), np.float32), None
     if any(t is not None for t in tan_chunks):
         tri_tangents = np.concatenate(
-            [t if t is not None else np.zeros((len(c), 3, 4)) for t, c in zip(tan_chunks, tri_chunks, strict=True)]
+            [t if t is not None else np.zeros((n, 3, 4)) for t, n in zip(tan_chunks, chunk_lengths, strict=True)]
         )
-        needed = np.concatenate([np.full(len(c), t is not None) for t, c in zip(tan_chunks, tri_chunks, strict=True)])
+        needed = np.concatenate([np.full(n, t is not None) for t, n in zip(tan_chunks, chunk_lengths, strict=True)])
         # rows of tri_normals_and_tangents: the tangents follow the 3 normals per triangle
         tangent_rows = np.where(needed, 3 * len(triangles) + 3 * np.arange(len(triangles)), -1).astype(np.int32)
     light_table = alias_table(lights[:, 0, 3] if len(lights) and total > 0.0 else np.zeros(len(lights)))

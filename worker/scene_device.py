@@ -1,6 +1,7 @@
 """A compiled scene made resident on the device: its buffers, uploaded once per job.
 
-`SceneBuffers.kernel_args` is the SCENE_DATA_PARAMS argument list
+The buffers are made over the arrays themselves (worker/zero_copy.py: no second
+copy on a CPU device); `SceneBuffers.kernel_args` is the SCENE_DATA_PARAMS argument list
 (kernels/layout/kernel_args.py), bound by name; the geometry core's own
 buffers (BVH, primitives) come from worker.geometry.
 """
@@ -13,15 +14,12 @@ from kernels.layout.kernel_args import SCENE_DATA_PARAMS
 
 from .device import Device
 from .scene_compile import CompiledScene
+from .zero_copy import aligned_zeros, read_only_buffer
 
 
 def _buffer(device: Device, array: np.ndarray, dtype) -> object:
-    import pyopencl as cl
-
-    data = np.ascontiguousarray(array, dtype=dtype)
-    if data.nbytes == 0:
-        data = np.zeros(4, dtype=dtype)  # OpenCL forbids empty buffers; kernels never read it
-    return cl.Buffer(device.ctx, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=data)
+    # over the array itself (worker/zero_copy.py): on PoCL the host array is the device's memory
+    return read_only_buffer(device.ctx, array, dtype)
 
 
 class SceneArgs(list):
@@ -33,11 +31,11 @@ class SceneArgs(list):
 
 class SceneBuffers:
     def __init__(self, device: Device, cs: CompiledScene):
-        self.tri_verts = np.zeros((len(cs.triangles), 3, 4), np.float32)
-        self.tri_verts[..., :3] = cs.triangles
+        tri_verts = aligned_zeros((len(cs.triangles), 3, 4), np.float32)
+        tri_verts[..., :3] = cs.triangles
         spheres = cs.spheres if len(cs.spheres) else np.zeros((0, 4), np.float32)
         buffers = {
-            "tri_verts": (self.tri_verts, np.float32),
+            "tri_verts": (tri_verts, np.float32),
             "tri_normals": (cs.tri_normals_and_tangents, np.float32),
             "tri_info": (cs.tri_info, np.int32),
             "spheres": (spheres, np.float32),
@@ -54,7 +52,12 @@ class SceneBuffers:
             "tex_levels": (cs.textures.levels, np.float32),
             "envmap": (cs.envmap, np.float32),
         }
-        values: dict = {name: _buffer(device, array, dtype) for name, (array, dtype) in buffers.items()}
+        # one at a time, each array dropped once its buffer holds it (tri_uv_records is made here)
+        values: dict = {}
+        for name in list(buffers):
+            array, dtype = buffers.pop(name)
+            values[name] = _buffer(device, array, dtype)
+            del array
         self.buffers = list(values.values())
         values.update(n_lights=np.int32(cs.n_lights), env_light=np.int32(cs.env_light), n_materials=np.int32(len(cs.materials)))
         self.kernel_args = SceneArgs(SCENE_DATA_PARAMS.bind(values))
