@@ -20,16 +20,19 @@ scenes both renderers draw the same way.
 from __future__ import annotations
 
 import json
+import sys
+import time
 from pathlib import Path
-
-import numpy as np
+from typing import Any
 
 
 class Unsupported(ValueError):
     pass
 
 
-def _matrix(shape) -> np.ndarray:
+def _matrix(shape):
+    import numpy as np
+
     from service.scene.transforms import compose
 
     return np.asarray(compose(shape.transform), np.float64)
@@ -120,3 +123,52 @@ def to_mitsuba(scene_path: str | Path) -> dict:
     if scene.lights:
         raise Unsupported("lights: the bench converts emissive shapes only")
     return d
+
+
+# ---- the end-to-end script: a user's Mitsuba run, as a whole process -----------------------
+# bench.pathtrace times `clfarm render SCENE --in-process` as a whole process against this one:
+# `python -m bench.mitsuba_scene PLAIN.json VARIANT SPP OUT.exr` imports Mitsuba (nothing of
+# clfarm), loads the scene, renders and writes the EXR. PLAIN.json is `plain_dict`'s output,
+# written by the bench beforehand: the dict with its transforms as 4x4 lists, so that the
+# script pays for no clfarm import or validation.
+
+
+def plain_dict(scene_path: str | Path) -> dict:
+    """`to_mitsuba`'s dict as JSON-able data: each transform as {"matrix": 4x4 rows}."""
+
+    def plain(v: Any) -> Any:
+        if isinstance(v, dict):
+            return {k: plain(x) for k, x in v.items()}
+        if type(v).__name__.startswith("ScalarTransform4"):
+            import numpy as np
+
+            return {"matrix": np.asarray(v.matrix, np.float64).tolist()}
+        return v
+
+    return plain(to_mitsuba(scene_path))
+
+
+def _from_plain(mi, v: Any) -> Any:
+    if isinstance(v, dict):
+        if set(v) == {"matrix"}:
+            return mi.ScalarTransform4f(v["matrix"])
+        return {k: _from_plain(mi, x) for k, x in v.items()}
+    return v
+
+
+def main() -> None:
+    plain_path, variant, spp, out = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
+    t0 = time.perf_counter()
+    import mitsuba as mi
+
+    mi.set_variant(variant)
+    scene = mi.load_dict(_from_plain(mi, json.loads(Path(plain_path).read_text())))
+    t1 = time.perf_counter()
+    image = mi.render(scene, spp=spp)
+    mi.Bitmap(image).write(out)
+    t2 = time.perf_counter()
+    print(json.dumps({"import_load": t1 - t0, "render_write": t2 - t1}))
+
+
+if __name__ == "__main__":
+    main()

@@ -162,8 +162,53 @@ def run_mitsuba(variant: str, spp: int, scene_path: str | None = None) -> tuple[
     return image[..., :3], info
 
 
+def _read_exr(path: str) -> np.ndarray:
+    import OpenImageIO as oiio
+
+    return np.asarray(oiio.ImageBuf(str(path)).get_pixels(oiio.FLOAT), np.float32)[..., :3]
+
+
+def run_cycles(spp: int, scene_path: str | None) -> tuple[np.ndarray, dict]:
+    """Blender Cycles (bpy) on the CPU with 2 fixed threads (bench/cycles_scene.py). Its
+    preparation is the scene's construction (Blender's mesh importers); Cycles syncs the
+    scene and builds its BVH inside the render call, so that is in its render time."""
+    import bpy
+
+    from .cycles_scene import build_cycles, render_cycles
+
+    if scene_path is None:
+        raise SystemExit("cycles: the bench converts scene files only (--scene)")
+    with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "cycles.exr")
+        build_cycles(scene_path, 1)
+        render_cycles(out)  # warm-up: the file cache, the kernels' first pages
+        t0, c0 = time.perf_counter(), _cpu()
+        build_cycles(scene_path, spp)
+        prep, prep_cpu = time.perf_counter() - t0, _cpu() - c0
+        render_cycles(out)
+        wall, cpu = time.perf_counter() - t0, _cpu() - c0
+        image = _read_exr(out)
+    info: dict = {"device": f"cycles {bpy.app.version_string} CPU x2", "prep": prep, "prep_cpu": prep_cpu}
+    info |= {"total": wall, "total_cpu": cpu}
+    info |= {"wall": wall - prep, "cpu": cpu - prep_cpu, "peak_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}
+    return image, info
+
+
 def child(which: str, spp: int, out: str, scene_path: str | None) -> None:
-    image, info = run_ours(spp, scene_path) if which == "ours" else run_mitsuba(which, spp, scene_path)
+    if which == "plain":  # the Mitsuba dict of the scene as JSON, for the end-to-end script
+        import mitsuba as mi
+
+        from .mitsuba_scene import plain_dict
+
+        mi.set_variant("scalar_rgb")
+        Path(out).write_text(json.dumps(plain_dict(str(scene_path))))
+        return
+    if which == "ours":
+        image, info = run_ours(spp, scene_path)
+    elif which == "cycles":
+        image, info = run_cycles(spp, scene_path)
+    else:
+        image, info = run_mitsuba(which, spp, scene_path)
     np.save(out, image)
     print(json.dumps(info))
 
@@ -182,6 +227,51 @@ def spawn(which: str, spp: int, scene_path: str | None = None) -> tuple[np.ndarr
             print(f"  {which}: failed ({proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else proc.returncode})")
             return None
         return np.load(out), json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def whole_process(cmd: list[str]) -> tuple[float, float] | None:
+    """(wall s, CPU s) of a command run to its end, or None when it fails."""
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    t0, c0 = time.perf_counter(), _children_cpu()
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=env)
+    wall, cpu = time.perf_counter() - t0, _children_cpu() - c0
+    if proc.returncode != 0:
+        tail = proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else proc.returncode
+        print(f"  {' '.join(cmd[2:4])}: failed ({tail})")
+        return None
+    return wall, cpu
+
+
+def end_to_end(scene_path: str, spp: int, plain: str | None, tmp: str) -> dict[str, tuple[float, float] | None]:
+    """Whole processes, as a user runs them: `clfarm render SCENE --spp N --in-process` and
+    the Mitsuba llvm_ad_rgb script of bench/mitsuba_scene.py (import, load, render, write)."""
+    out = os.path.join(tmp, "e2e.exr")
+    runs = {
+        "clfarm render --in-process": whole_process(
+            [sys.executable, "-m", "service.cli", "render", str(Path(scene_path).resolve()), "--spp", str(spp), "--in-process", "-o", out]
+        )
+    }
+    if plain is not None:
+        script = [sys.executable, "-m", "bench.mitsuba_scene", plain, "llvm_ad_rgb", str(spp), out]
+        runs["mitsuba llvm_ad_rgb script"] = whole_process(script)
+    return runs
+
+
+def spawn_plain(scene_path: str, out: str) -> str | None:
+    cmd = [sys.executable, "-m", "bench.pathtrace", "--child", "plain", "--spp", "1", "--out", out]
+    cmd += ["--scene", str(Path(scene_path).resolve())]
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    if proc.returncode != 0:
+        print(
+            f"  the Mitsuba end-to-end script's scene: failed ({proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else proc.returncode})"
+        )
+        return None
+    return out
 
 
 def reference() -> np.ndarray:
@@ -224,9 +314,17 @@ def main() -> None:
     import importlib.util
 
     if importlib.util.find_spec("bpy") is None:
-        print("Blender Cycles: bpy is not installed, skipped")
+        print("Blender Cycles: bpy is not installed, skipped (pip install bpy: see docs/benchmarks.md)")
+    elif not args.scene:
+        print("Blender Cycles: converts scene files only (--scene), skipped")
     else:
-        print("Blender Cycles: bpy is installed, but the Cycles scene converter is not written yet: skipped")
+        names.append("cycles")
+    plain = None
+    tmp = tempfile.mkdtemp(prefix="clfarm-bench-")
+    if args.scene and "llvm_ad_rgb" in names:
+        plain = os.path.join(tmp, "mitsuba.json")
+        if spawn_plain(args.scene, plain) is None:
+            plain = None
     print(f"{title}, {args.spp} spp, max depth {depth} ({samples / 1e6:.2f} M samples), {os.cpu_count()} CPUs, {_load()}")
     for rnd in range(args.rounds):
         # interleaved: every renderer once per round
@@ -263,14 +361,25 @@ def main() -> None:
         # The ratio means something for mesh-heavy scenes; a scene of a few primitives has next to no buffers.
         ratio = f" ({o['peak_rss'] / o['device_bytes']:.2f}x)" if o["device_bytes"] >= 2**20 else ""
         print(f"ours: peak RSS {o['peak_rss'] / 2**20:.0f} MiB, device buffers {o['device_bytes'] / 2**20:.1f} MiB{ratio}")
-        for name in ("scalar_rgb", "llvm_ad_rgb"):
+        if args.scene:
+            e2e = end_to_end(args.scene, args.spp, plain, tmp)
+            mine = e2e.get("clfarm render --in-process")
+            for label, got in e2e.items():
+                if got is not None:
+                    print(
+                        f"end to end, whole process: {label:<28} {got[0]:7.2f} s wall {got[1]:7.2f} CPU-s (busy {got[1] / max(got[0], 1e-9):.2f})"
+                    )
+            theirs = e2e.get("mitsuba llvm_ad_rgb script")
+            if mine is not None and theirs is not None:
+                print(f"end to end, whole process: ours takes {mine[0] / theirs[0]:.2f}x Mitsuba llvm_ad_rgb's wall time (target <= 0.67)")
+        for name in ("scalar_rgb", "llvm_ad_rgb", "cycles"):
             other = runs.get(name)
             if other is not None:
                 m = other[1]
                 print(
-                    f"ours / mitsuba {name}: {m['wall'] / o['wall']:.2f}x samples/s (wall), "
+                    f"ours / {'mitsuba ' if name != 'cycles' else ''}{name}: {m['wall'] / o['wall']:.2f}x samples/s (wall), "
                     f"{m['cpu'] / o['cpu']:.2f}x per CPU-second, {m['total'] / o['total']:.2f}x end to end (wall, prep + render), "
-                    f"preparation {o['prep'] / max(m['prep'], 1e-9):.2f}x Mitsuba's load time"
+                    f"preparation {o['prep'] / max(m['prep'], 1e-9):.2f}x its load time"
                 )
 
 

@@ -209,20 +209,26 @@ class GeometryBuffers:
         self.bvh.nodes = self.bvh.prims = np.zeros(0, np.float32)
         self.host_dropped = True
 
-    def upload(self, device, masks: np.ndarray | None = None) -> DeviceGeometry:
+    def upload(self, device, masks: np.ndarray | None = None, drop_host: bool = False) -> DeviceGeometry:
         """The BVH on the device; `masks` the scene's alpha masks (worker/alpha_masks.py), read
-        only by programs built with -DGEOM_ALPHA_MASKS (`alpha_mask_options`)."""
+        only by programs built with -DGEOM_ALPHA_MASKS (`alpha_mask_options`). ``drop_host``:
+        `drop_host_buffers` as it goes, each host array let go once its buffer holds it (the
+        builder's arrays are copied to aligned ones: one at a time, not both at once)."""
         if self.host_dropped:
             raise RuntimeError("the host BVH buffers were dropped after the first upload")
 
         # the kernels load node rows and packets as aligned float8 vectors
         if int(device.device.mem_base_addr_align) < 256:
             raise RuntimeError("the OpenCL device aligns buffers to less than 32 bytes")
-        nodes = self.bvh.nodes if self.bvh.nodes.size else _DUMMY
-        prims = self.bvh.prims if self.bvh.prims.size else _DUMMY
         # over the host arrays (worker/zero_copy.py): on PoCL no second copy; aligned ones are used as they are
+        nodes = self.bvh.nodes if self.bvh.nodes.size else _DUMMY
         nb = read_only_buffer(device.ctx, nodes, np.float32)
+        if drop_host:
+            self.bvh.nodes = np.zeros(0, np.float32)
+        prims = self.bvh.prims if self.bvh.prims.size else _DUMMY
         pb = read_only_buffer(device.ctx, prims, np.float32)
+        if drop_host:
+            self.drop_host_buffers()
         mask_data = np.ascontiguousarray(masks, np.float32) if masks is not None and masks.size else _DUMMY
         mb = read_only_buffer(device.ctx, mask_data, np.float32)
         args = GeometryArgs(
@@ -245,7 +251,7 @@ class GeometryBuffers:
             root=self.bvh.root,
             n_triangles=self.n_triangles,
             n_spheres=self.n_spheres,
-            nbytes=nodes.nbytes + prims.nbytes + (mask_data.nbytes if mask_data is not _DUMMY else 0),
+            nbytes=int(nb.size) + int(pb.size) + (mask_data.nbytes if mask_data is not _DUMMY else 0),
             kernel_args=args,
             n_parallelograms=self.n_parallelograms,
         )

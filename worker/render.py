@@ -47,7 +47,7 @@ from .film import SampleBuffers, TileFilm
 from .integrators import make_integrator
 from .integrators.bdpt import BidirectionalTracer
 from .scene_cache import GeometryCache, geometry_key
-from .scene_compile import compile_scene
+from .scene_compile import GeometryInput, compile_scene
 from .scene_device import SceneBuffers
 
 MIN_PASS_ITEMS = 32768
@@ -87,40 +87,54 @@ class SceneRenderer:
         self.assets = assets
         self.device = device or default_device()
         self.samples_per_pass = samples_per_pass or get_settings().samples_per_pass
-        self.compiled = compile_scene(scene, assets)
-        cs = self.compiled
-        step("bvh", 1, len(PREPARE_STEPS))
-        # The BVH builds (in C, without the GIL, on its own threads) while this thread
-        # uploads the scene buffers, which need only the compiled scene.
-        # The resident geometry carries the alpha masks (they follow the materials), the ellipsoids'
-        # and moving spheres' records too: a frame with any makes its own.
-        if cs.alpha_masks.size or len(cs.ellipsoids) or len(cs.moving_spheres):  # (their records are per frame)
-            geometry_cache = None
-        key = geometry_key(cs.triangles, cs.spheres, cs.parallelograms) if geometry_cache is not None else ""
-        cached = geometry_cache.lookup(key) if geometry_cache is not None else None
-        self.bvh_built = cached is None
-        if cached is not None:
-            self.scene_buffers = SceneBuffers(self.device, cs)
-            self.geometry, self.device_geometry = cached
-        else:
-            with ThreadPoolExecutor(1, thread_name_prefix="clfarm-bvh") as pool:
+        # The BVH builds (in C, without the GIL, on its own threads) from the moment the
+        # geometry is in world space (compile_scene's on_geometry), while this thread makes the
+        # shading data and uploads the scene buffers. The resident geometry carries the alpha
+        # masks (they follow the materials), the ellipsoids' and moving spheres' records too: a
+        # frame with any makes its own.
+        pool = ThreadPoolExecutor(1, thread_name_prefix="clfarm-bvh")
+        started: dict = {}
+
+        def start_geometry(g: GeometryInput) -> None:
+            step("bvh", 1, len(PREPARE_STEPS))
+            cache = geometry_cache
+            if g.alpha_masks.size or len(g.ellipsoids) or len(g.moving_spheres):  # (their records are per frame)
+                cache = None
+            key = geometry_key(g.triangles, g.spheres, g.parallelograms) if cache is not None else ""
+            cached = cache.lookup(key) if cache is not None else None
+            started.update(cache=cache, key=key, cached=cached)
+            if cached is None:
                 # (or fetches it: a BVH another worker built for the same geometry; worker/bvh_sharing.py)
-                build = pool.submit(
+                started["build"] = pool.submit(
                     build_or_fetch,
-                    cs.triangles,
-                    cs.spheres,
-                    cs.parallelograms,
+                    g.triangles,
+                    g.spheres,
+                    g.parallelograms,
                     bvh_share,
                     bvh_stats,
-                    ellipsoids=cs.ellipsoids,
-                    moving_spheres=cs.moving_spheres,
+                    ellipsoids=g.ellipsoids,
+                    moving_spheres=g.moving_spheres,
                 )
-                self.scene_buffers = SceneBuffers(self.device, cs)
-                self.geometry = build.result()
-            self.device_geometry = self.geometry.upload(self.device, cs.alpha_masks)
-            self.geometry.drop_host_buffers()  # the device (host memory, on PoCL) has them now
-            if geometry_cache is not None:
-                geometry_cache.put(key, (self.geometry, self.device_geometry))
+
+        try:
+            self.compiled = cs = compile_scene(scene, assets, on_geometry=start_geometry)
+            self.scene_buffers = SceneBuffers(self.device, cs)
+            cached = started["cached"]
+            self.bvh_built = cached is None
+            if cached is not None:
+                self.geometry, self.device_geometry = cached
+            else:
+                self.geometry = started["build"].result()
+        finally:
+            pool.shutdown(wait=True)
+        if cached is None:
+            # the host BVH arrays let go one by one as they are uploaded: no second copy of both
+            self.device_geometry = self.geometry.upload(self.device, cs.alpha_masks, drop_host=True)
+            if started["cache"] is not None:
+                started["cache"].put(started["key"], (self.geometry, self.device_geometry))
+        # The per-triangle arrays the device holds are not kept twice: the compiled scene's
+        # triangles and (u, v)s become views of the device's (the same float32 values).
+        cs.triangles, cs.tri_uvs = self.scene_buffers.triangles_view, self.scene_buffers.uvs_view
         self.max_tile = scene.film.tile_size
         # PoCL spends ~0.7 ms per enqueue: passes get at least MIN_PASS_ITEMS samples
         # (32 spp for a 32x32 tile, ~12 ms of the path tracer on one core here), which

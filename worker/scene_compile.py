@@ -17,6 +17,7 @@ worker/envmap_distribution.py's sampling arrays); the camera, CAMERA_PARAMS
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -405,7 +406,28 @@ def _joined(chunks: list[np.ndarray], row_shape: tuple, dtype) -> np.ndarray:
     return out
 
 
-def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_texels: int | None = None) -> CompiledScene:
+@dataclass
+class GeometryInput:
+    """What the BVH is built from, handed to `compile_scene`'s ``on_geometry`` as soon as it is
+    known (the CompiledScene fields of the same names)."""
+
+    triangles: np.ndarray
+    spheres: np.ndarray
+    parallelograms: np.ndarray
+    ellipsoids: Ellipsoids
+    moving_spheres: MovingSpheres
+    alpha_masks: np.ndarray
+
+
+def compile_scene(
+    scene: Scene,
+    assets: AssetSource | None = None,
+    max_texture_texels: int | None = None,
+    on_geometry: Callable[[GeometryInput], None] | None = None,
+) -> CompiledScene:
+    """The scene's device arrays. ``on_geometry`` hears the geometry as soon as it is in world
+    space, before the shading data (normals, lights, lane tables) are made: a caller can build
+    the BVH on another thread meanwhile (worker/render.py does)."""
     assets = assets or AssetSource()
     if max_texture_texels is None:
         from service.settings import get_settings
@@ -543,6 +565,12 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
     moving = moving_spheres(scene)
     if len(moving):  # their normals come with the hit (at the ray's time), as an ellipsoid's
         sphere_info_a[moving.index, 3] |= PRIM_FLAG_ELLIPSOID
+    ellipsoids = Ellipsoids(
+        np.asarray(ell_index, np.int64), np.asarray(ell_centre).reshape(-1, 3), np.asarray(ell_matrix).reshape(-1, 3, 3)
+    )
+    alpha_masks = alpha_mask_buffer(models, tri_info[:, 0], tri_uvs, spheres_a, sphere_info_a[:, 0], assets)
+    if on_geometry is not None:  # the BVH can start: what follows is shading data
+        on_geometry(GeometryInput(triangles, spheres_a, pairs, ellipsoids, moving, alpha_masks))
     envmap = environment_image(scene, assets, max_texture_texels)
     lights, power = _lights(scene, triangles, tri_info, spheres_a, sphere_info_a, emissions_a, envmap)
     env = -1
@@ -561,9 +589,7 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
     materials_a = np.asarray(records, np.float32).reshape(-1, 4, 4) if records else np.zeros((1, 4, 4), np.float32)
     tri_tangents, tangent_rows = np.zeros((0, 3, 4), np.float32), None
     if any(t is not None for t in tan_chunks):
-        tri_tangents = np.concatenate(
-            [t if t is not None else np.zeros((n, 3, 4)) for t, n in zip(tan_chunks, chunk_lengths, strict=True)]
-        )
+        tri_tangents = np.concatenate([t if t is not None else np.zeros((n, 3, 4)) for t, n in zip(tan_chunks, chunk_lengths, strict=True)])
         needed = np.concatenate([np.full(n, t is not None) for t, n in zip(tan_chunks, chunk_lengths, strict=True)])
         # rows of tri_normals_and_tangents: the tangents follow the 3 normals per triangle
         tangent_rows = np.where(needed, 3 * len(triangles) + 3 * np.arange(len(triangles)), -1).astype(np.int32)
@@ -591,11 +617,9 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
         material_maps=np.asarray(maps, np.float32).reshape(-1, 4, 4),
         tri_tangents=tri_tangents.astype(np.float32),
         tangent_rows=tangent_rows,
-        alpha_masks=alpha_mask_buffer(models, tri_info[:, 0], tri_uvs, spheres_a, sphere_info_a[:, 0], assets),
+        alpha_masks=alpha_masks,
         moving_spheres=moving,
-        ellipsoids=Ellipsoids(
-            np.asarray(ell_index, np.int64), np.asarray(ell_centre).reshape(-1, 3), np.asarray(ell_matrix).reshape(-1, 3, 3)
-        ),
+        ellipsoids=ellipsoids,
     )
 
 

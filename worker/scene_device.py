@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from kernels.layout import scene_records
 from kernels.layout.kernel_args import SCENE_DATA_PARAMS
 
 from .device import Device
@@ -20,6 +21,9 @@ from .zero_copy import aligned_zeros, read_only_buffer
 def _buffer(device: Device, array: np.ndarray, dtype) -> object:
     # over the array itself (worker/zero_copy.py): on PoCL the host array is the device's memory
     return read_only_buffer(device.ctx, array, dtype)
+
+
+_UV = scene_records.TRI_UV.word("uv")
 
 
 class SceneArgs(list):
@@ -33,6 +37,11 @@ class SceneBuffers:
     def __init__(self, device: Device, cs: CompiledScene):
         tri_verts = aligned_zeros((len(cs.triangles), 3, 4), np.float32)
         tri_verts[..., :3] = cs.triangles
+        uv_records = cs.tri_uv_records
+        # the compiled scene's triangles and (u, v)s as views of these arrays (SceneRenderer
+        # swaps them in: one copy of each per-triangle array in memory)
+        self.triangles_view = tri_verts[..., :3]
+        self.uvs_view = uv_records[:, _UV : _UV + 6].reshape(-1, 3, 2)
         spheres = cs.spheres if len(cs.spheres) else np.zeros((0, 4), np.float32)
         buffers = {
             "tri_verts": (tri_verts, np.float32),
@@ -46,7 +55,7 @@ class SceneBuffers:
             "light_table": (cs.light_table, np.float32),
             "tri_ng": (cs.tri_ng, np.float32),
             "tables": (cs.lane_tables, np.float32),
-            "tri_uvs": (cs.tri_uv_records, np.float32),
+            "tri_uvs": (uv_records, np.float32),
             "texels": (cs.textures.texels, np.float32),
             "tex_info": (cs.textures.info, np.float32),
             "tex_levels": (cs.textures.levels, np.float32),
