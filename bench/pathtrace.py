@@ -267,9 +267,8 @@ def spawn_plain(scene_path: str, out: str) -> str | None:
     cmd += ["--scene", str(Path(scene_path).resolve())]
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     if proc.returncode != 0:
-        print(
-            f"  the Mitsuba end-to-end script's scene: failed ({proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else proc.returncode})"
-        )
+        why = proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else proc.returncode
+        print(f"  the Mitsuba end-to-end script's scene: failed ({why})")
         return None
     return out
 
@@ -366,9 +365,8 @@ def main() -> None:
             mine = e2e.get("clfarm render --in-process")
             for label, got in e2e.items():
                 if got is not None:
-                    print(
-                        f"end to end, whole process: {label:<28} {got[0]:7.2f} s wall {got[1]:7.2f} CPU-s (busy {got[1] / max(got[0], 1e-9):.2f})"
-                    )
+                    busy = got[1] / max(got[0], 1e-9)
+                    print(f"end to end, whole process: {label:<28} {got[0]:7.2f} s wall {got[1]:7.2f} CPU-s (busy {busy:.2f})")
             theirs = e2e.get("mitsuba llvm_ad_rgb script")
             if mine is not None and theirs is not None:
                 print(f"end to end, whole process: ours takes {mine[0] / theirs[0]:.2f}x Mitsuba llvm_ad_rgb's wall time (target <= 0.67)")
