@@ -146,6 +146,14 @@ def write_ply(path, vertices: np.ndarray, faces: np.ndarray) -> None:
         out.write(f.tobytes())
 
 
+def write_obj(path, vertices: np.ndarray, faces: np.ndarray) -> None:
+    """A Wavefront OBJ of ``v`` and ``f`` lines (1-based), the float32 vertices to 9 digits."""
+    v = np.asarray(vertices, np.float32).astype(np.float64)
+    with open(path, "w") as out:
+        out.write("".join(f"v {x:.9g} {y:.9g} {z:.9g}\n" for x, y, z in v.tolist()))
+        out.write("".join(f"f {a} {b} {c}\n" for a, b, c in (np.asarray(faces, np.int64) + 1).tolist()))
+
+
 MESHES: dict[str, tuple] = {
     "sphere": (displaced_sphere, [{"scale": 0.75}, {"translate": [0.0, -0.25, 0.0]}]),
     "statue": (statue, [{"scale": 0.85}, {"translate": [0.0, -0.15, 0.0]}]),
@@ -169,8 +177,9 @@ def cornell_with_mesh(mesh_file: str, transform: list, material: dict, spp: int 
     return d
 
 
-def write_bench_scenes(out_dir, sizes=(100_000, 1_300_000), kinds=tuple(MESHES)) -> list:
-    """Write the bench scenes (one PLY per mesh and size, a scene per material); their paths."""
+def write_bench_scenes(out_dir, sizes=(100_000, 1_300_000), kinds=tuple(MESHES), formats=("ply",)) -> list:
+    """Write the bench scenes (one mesh file per mesh, size and format, a scene per material
+    and format: ``statue-1300k-diffuse.json`` for PLY, ``statue-1300k-diffuse-obj.json``); their paths."""
     import json
     from pathlib import Path
 
@@ -180,13 +189,16 @@ def write_bench_scenes(out_dir, sizes=(100_000, 1_300_000), kinds=tuple(MESHES))
     for kind in kinds:
         make, transform = MESHES[kind]
         for n in sizes:
-            ply = out / f"{kind}-{n // 1000}k.ply"
-            if not ply.exists():
-                write_ply(ply, *make(n))
-            for mat_name, mat in MATERIALS.items():
-                path = out / f"{kind}-{n // 1000}k-{mat_name}.json"
-                path.write_text(json.dumps(cornell_with_mesh(ply.name, transform, mat), indent=1))
-                written.append(path)
+            mesh = None
+            for fmt in formats:
+                file = out / f"{kind}-{n // 1000}k.{fmt}"
+                if not file.exists():
+                    mesh = mesh or make(n)
+                    (write_ply if fmt == "ply" else write_obj)(file, *mesh)
+                for mat_name, mat in MATERIALS.items():
+                    path = out / f"{kind}-{n // 1000}k-{mat_name}{'' if fmt == 'ply' else '-' + fmt}.json"
+                    path.write_text(json.dumps(cornell_with_mesh(file.name, transform, mat), indent=1))
+                    written.append(path)
     return written
 
 
@@ -197,8 +209,10 @@ def main() -> None:
     ap.add_argument("--out", default="/tmp/clfarm-bench-scenes")
     ap.add_argument("--sizes", default="100000,1300000", help="triangle counts, comma-separated")
     ap.add_argument("--kinds", default=",".join(MESHES))
+    ap.add_argument("--formats", default="ply,obj", help="mesh file formats, comma-separated (ply, obj)")
     args = ap.parse_args()
-    for p in write_bench_scenes(args.out, tuple(int(x) for x in args.sizes.split(",")), tuple(args.kinds.split(","))):
+    sizes, kinds, formats = (tuple(int(x) for x in args.sizes.split(",")), tuple(args.kinds.split(",")), tuple(args.formats.split(",")))
+    for p in write_bench_scenes(args.out, sizes, kinds, formats):
         print(p)
 
 

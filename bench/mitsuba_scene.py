@@ -139,7 +139,7 @@ def plain_dict(scene_path: str | Path) -> dict:
     def plain(v: Any) -> Any:
         if isinstance(v, dict):
             return {k: plain(x) for k, x in v.items()}
-        if type(v).__name__.startswith("ScalarTransform4"):
+        if hasattr(v, "matrix") and hasattr(v, "inverse_transpose"):  # a Scalar(Affine)Transform4f
             import numpy as np
 
             return {"matrix": np.asarray(v.matrix, np.float64).tolist()}

@@ -291,6 +291,8 @@ def main() -> None:
     ap.add_argument("--child")
     ap.add_argument("--out")
     ap.add_argument("--skip-mitsuba", action="store_true")
+    ap.add_argument("--skip-scalar", action="store_true", help="no Mitsuba scalar_rgb (the slowest anchor)")
+    ap.add_argument("--skip-cycles", action="store_true")
     args = ap.parse_args()
     if args.child:
         child(args.child, args.spp, args.out, args.scene)
@@ -307,12 +309,14 @@ def main() -> None:
         try:
             import mitsuba  # noqa: F401
 
-            names += ["scalar_rgb", "llvm_ad_rgb"]
+            names += ["llvm_ad_rgb"] if args.skip_scalar else ["scalar_rgb", "llvm_ad_rgb"]
         except ImportError:
             print("mitsuba is not installed (pip install -e '.[bench]'): ours only")
     import importlib.util
 
-    if importlib.util.find_spec("bpy") is None:
+    if args.skip_cycles:
+        pass
+    elif importlib.util.find_spec("bpy") is None:
         print("Blender Cycles: bpy is not installed, skipped (pip install bpy: see docs/benchmarks.md)")
     elif not args.scene:
         print("Blender Cycles: converts scene files only (--scene), skipped")
