@@ -838,9 +838,14 @@ def render(
     fps: float = _FPS,
 ):
     """Render a scene to an EXR (a .gltf/.glb/.xml is imported first): through the configured farm, or a temporary local one."""
+    settings = _settings(ctx)
+    if scene.suffix.lower() == ".json" and not (resolution or camera or integrator or defines):
+        # a clfarm scene without import options: the importers (glTF, Mitsuba; ~a third of
+        # the CLI's start-up imports) have nothing to do, so they are not imported
+        _render(settings, scene, output, spp, preview, in_process, n_workers, frame, allow_outside)
+        return
     from .importers.cli_commands import importable, options_of
 
-    settings = _settings(ctx)
     with importable(scene, options_of(spp, resolution, camera, integrator, defines, fps), settings.limits) as imported:
         _render(settings, imported, output, spp, preview, in_process, n_workers, frame, allow_outside)
 
