@@ -7,8 +7,14 @@ the render's rates, the preparation (ours: mesh load, world transform, BVH, uplo
 Mitsuba: ``load_dict``) in seconds and cores busy (CPU-s / wall-s), the total, and for
 ours the peak RSS against the device buffers; the ratios to Mitsuba are per round,
 the renderers interleaved, the load average printed with each round (the machine is
-shared: compare ratios from one round). Blender Cycles is reported as skipped (no
-converter yet) when ``bpy`` is installed.
+shared: compare ratios from one round). With ``bpy`` installed, Blender Cycles renders
+the scene too (bench/cycles_scene.py: CPU, 2 fixed threads, no denoising, no adaptive
+sampling, the same bounces), reported as the other anchors; without it a line says it
+is skipped. Each round then times whole processes as a user runs them: ``clfarm render
+SCENE --spp N --in-process`` against bench/mitsuba_scene.py's llvm_ad_rgb script (import,
+load, render, write the EXR), and prints ours / Mitsuba's wall time (the target is
+<= 1/1.5). ``--skip-scalar`` and ``--skip-cycles`` leave those anchors out.
+docs/benchmarks.md has the figures and how they were measured.
 
 ``python -m bench.pathtrace [--spp 64]`` renders examples/cornell-box.json with
 clfarm's path tracer and, when the ``mitsuba`` package is installed, the same scene

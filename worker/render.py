@@ -119,22 +119,25 @@ class SceneRenderer:
         try:
             self.compiled = cs = compile_scene(scene, assets, on_geometry=start_geometry)
             self.scene_buffers = SceneBuffers(self.device, cs)
+            # The per-triangle arrays the device holds are not kept twice: the compiled scene's
+            # (u, v)s and, once the BVH has read them, its triangles become views of the
+            # device's arrays (the same float32 values), before the BVH upload's copies.
+            cs.tri_uvs = self.scene_buffers.uvs_view
             cached = started["cached"]
             self.bvh_built = cached is None
             if cached is not None:
                 self.geometry, self.device_geometry = cached
             else:
                 self.geometry = started["build"].result()
+                started.pop("build")  # (the future holds the builder's input)
         finally:
             pool.shutdown(wait=True)
+        cs.triangles = self.scene_buffers.triangles_view
         if cached is None:
             # the host BVH arrays let go one by one as they are uploaded: no second copy of both
             self.device_geometry = self.geometry.upload(self.device, cs.alpha_masks, drop_host=True)
             if started["cache"] is not None:
                 started["cache"].put(started["key"], (self.geometry, self.device_geometry))
-        # The per-triangle arrays the device holds are not kept twice: the compiled scene's
-        # triangles and (u, v)s become views of the device's (the same float32 values).
-        cs.triangles, cs.tri_uvs = self.scene_buffers.triangles_view, self.scene_buffers.uvs_view
         self.max_tile = scene.film.tile_size
         # PoCL spends ~0.7 ms per enqueue: passes get at least MIN_PASS_ITEMS samples
         # (32 spp for a 32x32 tile, ~12 ms of the path tracer on one core here), which
