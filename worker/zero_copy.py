@@ -63,5 +63,5 @@ def read_only_buffer(ctx, array, dtype=None):
         data = aligned_zeros(4, data.dtype)
     data.flags.writeable = False  # the device reads it from now on
     buf = cl.Buffer(ctx, cl.mem_flags.READ_ONLY | cl.mem_flags.USE_HOST_PTR, hostbuf=data)
-    buf.host_array = data  # keeps it alive as long as the buffer
+    setattr(buf, "host_array", data)  # noqa: B010 (keeps it alive as long as the buffer; pyopencl declares no such field)
     return buf
