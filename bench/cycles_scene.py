@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -180,14 +181,15 @@ def build_cycles(scene_path: str | Path, spp: int) -> None:
     cam_data = bpy.data.cameras.new("camera")
     cam_data.type = "PERSP"
     cam_data.sensor_fit = "AUTO"  # the angle spans the larger side, as ours
-    cam_data.angle = math.radians(float(scene.camera.fov))
+    cam_data.angle = math.radians(float(scene.camera.fov or 0.0))  # (perspective: validated present)
     cam_data.clip_start, cam_data.clip_end = float(scene.camera.near), float(scene.camera.far)
     cam = bpy.data.objects.new("camera", cam_data)
     bs.collection.objects.link(cam)
     cam.matrix_world = Matrix(_look_at(scene.camera.eye, scene.camera.target, scene.camera.up))
     bs.camera = cam
 
-    for i, shape in enumerate(scene.shapes):
+    shapes: list[Any] = list(scene.shapes)  # (the union of shape models: each branch reads its own fields)
+    for i, shape in enumerate(shapes):
         where = f"shapes[{i}]"
         m = shape.material
         model = scene.materials[m] if isinstance(m, str) else m
