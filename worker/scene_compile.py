@@ -568,10 +568,11 @@ def compile_scene(
     ellipsoids = Ellipsoids(
         np.asarray(ell_index, np.int64), np.asarray(ell_centre).reshape(-1, 3), np.asarray(ell_matrix).reshape(-1, 3, 3)
     )
+    # every asset is read before the BVH starts: a bad one fails the scene without a build to wait for
+    envmap = environment_image(scene, assets, max_texture_texels)
     alpha_masks = alpha_mask_buffer(models, tri_info[:, 0], tri_uvs, spheres_a, sphere_info_a[:, 0], assets)
     if on_geometry is not None:  # the BVH can start: what follows is shading data
         on_geometry(GeometryInput(triangles, spheres_a, pairs, ellipsoids, moving, alpha_masks))
-    envmap = environment_image(scene, assets, max_texture_texels)
     lights, power = _lights(scene, triangles, tri_info, spheres_a, sphere_info_a, emissions_a, envmap)
     env = -1
     for i, rec in enumerate(lights):
