@@ -17,6 +17,7 @@ worker/envmap_distribution.py's sampling arrays); the camera, CAMERA_PARAMS
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -55,6 +56,7 @@ from .tangents import transform_tangents, vertex_tangents
 from .tessellation import needs_tessellation, tessellate_shape
 from .tessellation.terrain import tessellate_terrain
 from .texture_atlas import TextureAtlas
+from .zero_copy import aligned_empty, aligned_zeros
 
 # The device codes and records (kernels/layout/): the contract names types, the worker codes them.
 LIGHT_TRIANGLE, LIGHT_SPHERE, LIGHT_POINT, LIGHT_ENVIRONMENT, LIGHT_SPOT, LIGHT_DIRECTIONAL = (
@@ -156,16 +158,21 @@ class CompiledScene:
     def tri_uv_records(self) -> np.ndarray:
         """(n, 8) float32 of kernels/scene/scene_data.cl: the vertices' (u, v), then the
         (u, v) units per world unit, sqrt(uv area / area) (0 for a degenerate triangle), 0."""
-        rec = np.zeros((len(self.tri_uvs), scene_records.TRI_UV.words), np.float32)
+        rec = aligned_zeros((len(self.tri_uvs), scene_records.TRI_UV.words), np.float32)
         rec[:, _UV : _UV + 6] = self.tri_uvs.reshape(-1, 6)
         if len(rec):
-            uv = self.tri_uvs.astype(np.float64)
-            duv1, duv2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
-            uv_area = 0.5 * np.abs(duv1[:, 0] * duv2[:, 1] - duv1[:, 1] * duv2[:, 0])
-            p = self.triangles.astype(np.float64)
-            area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                rec[:, _UV_PER_WORLD] = np.where(area > 0, np.sqrt(uv_area / area), 0.0)
+            uv = self.tri_uvs
+            # float64 component by component (as triangle_normals); the world areas only where
+            # the (u, v) area is not 0: elsewhere the ratio is 0 (a mesh without uvs: everywhere)
+            du1u, du1v = uv[:, 1, 0].astype(np.float64) - uv[:, 0, 0], uv[:, 1, 1].astype(np.float64) - uv[:, 0, 1]
+            du2u, du2v = uv[:, 2, 0].astype(np.float64) - uv[:, 0, 0], uv[:, 2, 1].astype(np.float64) - uv[:, 0, 1]
+            uv_area = 0.5 * np.abs(du1u * du2v - du1v * du2u)
+            some = np.flatnonzero(uv_area > 0)
+            if len(some):
+                p = self.triangles[some].astype(np.float64)
+                area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    rec[some, _UV_PER_WORLD] = np.where(area > 0, np.sqrt(uv_area[some] / area), 0.0)
         rows = self.tangent_rows if self.tangent_rows is not None else np.full(len(rec), -1, np.int32)
         rec[:, _TANGENTS] = np.asarray(rows, np.int32).view(np.float32)
         colors = np.full(len(rec), -1, np.int32)
@@ -306,7 +313,7 @@ def lane_tables(
 def triangle_normals(triangles: np.ndarray, tri_normals: np.ndarray) -> np.ndarray:
     """(n, 4) float32: each triangle's unit geometric normal (the side its winding faces), w = 1
     where it has shading normals. Degenerate triangles get (0, 0, 1)."""
-    out = np.zeros((len(triangles), 4), np.float32)
+    out = aligned_zeros((len(triangles), 4), np.float32)
     if len(triangles):
         # float64 component by component: the same values as np.cross and np.linalg.norm, in a
         # third of their time on a million triangles (no (n, 3) temporaries to stride over)
@@ -358,8 +365,13 @@ def luminance(rgb) -> float:
     return 0.2126 * rgb[0] + 0.7152 * rgb[1] + 0.0722 * rgb[2]
 
 
-def _shape_triangles(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
-    """(n, 3, 3) object-space triangles, optional (n, 3, 3) vertex normals, (n, 3, 2) vertex (u, v)."""
+_BOX_FACES = (4 * np.arange(len(_BOX_QUADS)))[:, None, None] + _QUAD_TRIS[None]  # (6, 2, 3) corner rows
+
+
+def _shape_mesh(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
+    """Object space, indexed: (v, 3) vertices, (n, 3) faces, optional (v, 3) vertex normals, and the
+    (n, 3, 2) (u, v) of each triangle's corners. Indexed so that the world transform runs once per
+    vertex, not three times per triangle (a mesh has about half as many vertices as triangles)."""
     if isinstance(shape, Terrain) and shape.points is None:  # a CSV or .npy of the points, checked as the API checks it
         from service.settings import get_settings
 
@@ -367,10 +379,10 @@ def _shape_triangles(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarr
         assert shape.format is not None  # the contract fills it in from the file's suffix
         points = load_points(assets.source_bytes(shape.file, shape.asset), shape.format, limits.max_triangles, limits.max_coordinate)
         tv, tf, tn, tuv = tessellate_terrain(points)
-        return tv[tf], tn[tf], tuv[tf]
+        return tv, tf, tn, tuv[tf]
     if needs_tessellation(shape):  # smooth shapes, terrains, quads and subdivision: worker/tessellation
         tv, tf, tn, tuv = tessellate_shape(shape, scene)
-        return tv[tf], tn[tf], tuv[tf]
+        return tv, tf, tn, tuv[tf]
     if isinstance(shape, Mesh):
         n: np.ndarray | None
         uv: np.ndarray | None
@@ -383,20 +395,54 @@ def _shape_triangles(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarr
             assert shape.format is not None  # the contract fills it in from the file's suffix
             mesh = load_mesh(assets.source_bytes(shape.file, shape.asset), shape.format)
             v, f, n, uv = mesh.vertices, mesh.faces, mesh.normals, mesh.uvs
-        uvs = uv[f] if uv is not None else np.zeros((len(f), 3, 2))
-        return v[f], (n[f] if n is not None else None), uvs
+        uvs = uv[f] if uv is not None else np.zeros((len(f), 3, 2), np.float32)  # (zeros: exact in float32)
+        return v, f, n, uvs
     if isinstance(shape, Rectangle):
-        return _RECT[_QUAD_TRIS], None, _QUAD_UVS
+        return _RECT, _QUAD_TRIS, None, _QUAD_UVS
     if isinstance(shape, Quad):
-        return np.asarray(shape.vertices, np.float64)[_QUAD_TRIS], None, _QUAD_UVS
+        return np.asarray(shape.vertices, np.float64), _QUAD_TRIS, None, _QUAD_UVS
     if isinstance(shape, Box):
         lo, hi = np.asarray(shape.min), np.asarray(shape.max)
         corners = lo + _BOX_QUADS * (hi - lo)
-        return corners[:, _QUAD_TRIS].reshape(-1, 3, 3), None, np.tile(_QUAD_UVS, (len(_BOX_QUADS), 1, 1))
+        return corners.reshape(-1, 3), _BOX_FACES.reshape(-1, 3), None, np.tile(_QUAD_UVS, (len(_BOX_QUADS), 1, 1))
     raise TypeError(type(shape))
 
 
-def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_texels: int | None = None) -> CompiledScene:
+def _joined(chunks: list[np.ndarray], row_shape: tuple, dtype) -> np.ndarray:
+    """np.concatenate(chunks) into a new aligned array (worker/zero_copy.py: a device buffer
+    can be made over it without a copy); the list is emptied as its chunks are copied."""
+    out = aligned_empty((sum(len(c) for c in chunks), *row_shape), dtype)
+    at = 0
+    while chunks:
+        c = chunks.pop(0)
+        out[at : at + len(c)] = c
+        at += len(c)
+    return out
+
+
+@dataclass
+class GeometryInput:
+    """What the BVH is built from, handed to `compile_scene`'s ``on_geometry`` as soon as it is
+    known (the CompiledScene fields of the same names)."""
+
+    triangles: np.ndarray
+    spheres: np.ndarray
+    parallelograms: np.ndarray
+    ellipsoids: Ellipsoids
+    moving_spheres: MovingSpheres
+    moving_triangles: MovingTriangles
+    alpha_masks: np.ndarray
+
+
+def compile_scene(
+    scene: Scene,
+    assets: AssetSource | None = None,
+    max_texture_texels: int | None = None,
+    on_geometry: Callable[[GeometryInput], None] | None = None,
+) -> CompiledScene:
+    """The scene's device arrays. ``on_geometry`` hears the geometry as soon as it is in world
+    space, before the shading data (normals, lights, lane tables) are made: a caller can build
+    the BVH on another thread meanwhile (worker/render.py does)."""
     assets = assets or AssetSource()
     if max_texture_texels is None:
         from service.settings import get_settings
@@ -473,60 +519,63 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
             spheres.append((*c, r))
             sphere_info.append((mat, -1, emission, flags))
             continue
-        tris, nrms, uvs = _shape_triangles(shape, assets, scene)
+        verts, faces, vnrms, uvs = _shape_mesh(shape, assets, scene)
         matrix = shape.matrix()
         given_tangents = None
         if isinstance(shape, Mesh) and shape.tangents is not None and not needs_tessellation(shape):
-            faces = np.asarray(shape.indices, np.int64)
             given_tangents = transform_tangents(matrix, np.asarray(shape.tangents, np.float64)[faces].reshape(-1, 4)).reshape(-1, 3, 4)
         colors = None
         if isinstance(shape, Mesh) and shape.colors is not None:  # the contract admits them with indices only
             colors = np.asarray(shape.colors, np.float64)[np.asarray(shape.indices, np.int64)]
-        world = transform_points(matrix, tris.reshape(-1, 3)).reshape(-1, 3, 3)
-        normals = None
-        if nrms is not None:
-            normals = transform_normals(matrix, nrms.reshape(-1, 3)).reshape(-1, 3, 3)
         # A mirroring transform reverses the winding; swap to keep the front side where M sends it.
         flip = (np.linalg.det(matrix[:3, :3]) < 0) != shape.flip_normals
         if flip:
-            world = world[:, [0, 2, 1]]
+            faces = faces[:, [0, 2, 1]]
             uvs = uvs[:, [0, 2, 1]]
             if given_tangents is not None:
                 given_tangents = given_tangents[:, [0, 2, 1]]
             if colors is not None:
                 colors = colors[:, [0, 2, 1]]
-            if normals is not None:
-                normals = normals[:, [0, 2, 1]]
-        if shape.flip_normals and normals is not None:
-            normals = -normals
-        nrm4 = np.zeros((len(world), 3, 4), np.float32)
-        if normals is not None:
+        # Per vertex, then gathered per corner: the same values as transforming every corner
+        # (each row's product is its own), a third of the arithmetic and no (n, 3, 3) float64 copy.
+        world_v = transform_points(matrix, verts)
+        world32 = world_v.astype(np.float32)[faces]
+        nrm4 = np.zeros((len(faces), 3, 4), np.float32)
+        normals = None
+        if vnrms is not None:
+            normals = transform_normals(matrix, vnrms)[faces]
+            if shape.flip_normals:
+                normals = -normals
             nrm4[..., :3] = normals
             nrm4[..., 3] = 1.0
+        world = world32  # (n, 3, 3) float32
         if isinstance(shape, (Rectangle, Quad, Box)):
             # _QUAD_TRIS: (p0, p1, p2), (p0, p2, p3); swapped winding: (p0, p2, p1), (p0, p3, p2),
             # the same form with the triangles' roles exchanged
             j = n_tris + 2 * np.arange(len(world) // 2)
             pair_chunks.append(np.stack([j + 1, j] if flip else [j, j + 1], 1))
         n_tris += len(world)
-        tri_chunks.append(world.astype(np.float32))
+        tri_chunks.append(world32)
         tangents = None
         if needs_tangents(models[mat]):
-            tangents = given_tangents if given_tangents is not None else vertex_tangents(world, normals, uvs)
+            tangents = given_tangents if given_tangents is not None else vertex_tangents(world_v[faces], normals, uvs)
         tan_chunks.append(tangents)
         nrm_chunks.append(nrm4)
-        uv_chunks.append(uvs.astype(np.float32))
+        uv_chunks.append(np.asarray(uvs, np.float32))
         col_chunks.append(colors)
         info = np.empty((len(world), 4), np.int32)
         info[:] = (mat, -1, emission, flags | (PRIM_FLAG_VERTEX_COLOR if colors is not None else 0))
         info_chunks.append(info)
         owner_chunks.append(np.full(len(world), si, np.int32))
+        del world, world32, world_v, nrm4, normals, uvs, info, verts, faces, vnrms  # the chunks hold what is kept
 
-    triangles = np.concatenate(tri_chunks) if tri_chunks else np.zeros((0, 3, 3), np.float32)
-    tri_normals = np.concatenate(nrm_chunks) if nrm_chunks else np.zeros((0, 3, 4), np.float32)
-    tri_uvs = np.concatenate(uv_chunks) if uv_chunks else np.zeros((0, 3, 2), np.float32)
-    tri_info = np.concatenate(info_chunks) if info_chunks else np.zeros((0, 4), np.int32)
-    owner = np.concatenate(owner_chunks) if owner_chunks else np.zeros((0,), np.int32)
+    # each joined array's chunks let go before the next is joined: a mesh scene's peak memory
+    chunk_lengths = [len(c) for c in tri_chunks]
+    triangles = _joined(tri_chunks, (3, 3), np.float32)
+    tri_normals = _joined(nrm_chunks, (3, 4), np.float32)
+    tri_uvs = _joined(uv_chunks, (3, 2), np.float32)
+    tri_info = _joined(info_chunks, (4,), np.int32)
+    owner = _joined(owner_chunks, (), np.int32)
     pairs = find_parallelograms(triangles, np.concatenate(pair_chunks)) if pair_chunks else np.zeros((0, 2), np.int32)
     spheres_a = np.asarray(spheres, np.float32).reshape(-1, 4)
     sphere_info_a = np.asarray(sphere_info, np.int32).reshape(-1, 4)
@@ -539,7 +588,15 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
     moving = moving_spheres(scene, ends)
     if len(moving):  # their normals come with the hit (at the ray's time), as an ellipsoid's
         sphere_info_a[moving.index, 3] |= PRIM_FLAG_ELLIPSOID
+    ellipsoids = Ellipsoids(
+        np.asarray(ell_index, np.int64), np.asarray(ell_centre).reshape(-1, 3), np.asarray(ell_matrix).reshape(-1, 3, 3)
+    )
+    # every asset is read before the BVH starts: a bad one fails the scene without a build to wait for
     envmap = environment_image(scene, assets, max_texture_texels)
+    alpha_masks = alpha_mask_buffer(models, tri_info[:, 0], tri_uvs, spheres_a, sphere_info_a[:, 0], assets)
+    moving_tris = moving_triangles(scene, triangles, owner, ends)
+    if on_geometry is not None:  # the BVH can start: what follows is shading data
+        on_geometry(GeometryInput(triangles, spheres_a, pairs, ellipsoids, moving, moving_tris, alpha_masks))
     lights, power = _lights(scene, triangles, tri_info, spheres_a, sphere_info_a, emissions_a, envmap)
     env = -1
     for i, rec in enumerate(lights):
@@ -557,10 +614,8 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
     materials_a = np.asarray(records, np.float32).reshape(-1, 4, 4) if records else np.zeros((1, 4, 4), np.float32)
     tri_tangents, tangent_rows = np.zeros((0, 3, 4), np.float32), None
     if any(t is not None for t in tan_chunks):
-        tri_tangents = np.concatenate(
-            [t if t is not None else np.zeros((len(c), 3, 4)) for t, c in zip(tan_chunks, tri_chunks, strict=True)]
-        )
-        needed = np.concatenate([np.full(len(c), t is not None) for t, c in zip(tan_chunks, tri_chunks, strict=True)])
+        tri_tangents = np.concatenate([t if t is not None else np.zeros((n, 3, 4)) for t, n in zip(tan_chunks, chunk_lengths, strict=True)])
+        needed = np.concatenate([np.full(n, t is not None) for t, n in zip(tan_chunks, chunk_lengths, strict=True)])
         # rows of tri_normals_and_tangents: the tangents follow the 3 normals per triangle
         tangent_rows = np.where(needed, 3 * len(triangles) + 3 * np.arange(len(triangles)), -1).astype(np.int32)
     tri_colors = np.zeros((0, 3, 4), np.float32)
@@ -593,12 +648,10 @@ def compile_scene(scene: Scene, assets: AssetSource | None = None, max_texture_t
         material_maps=np.asarray(maps, np.float32).reshape(-1, 4, 4),
         tri_tangents=tri_tangents.astype(np.float32),
         tangent_rows=tangent_rows,
-        alpha_masks=alpha_mask_buffer(models, tri_info[:, 0], tri_uvs, spheres_a, sphere_info_a[:, 0], assets),
+        alpha_masks=alpha_masks,
         moving_spheres=moving,
-        moving_triangles=moving_triangles(scene, triangles, owner, ends),
-        ellipsoids=Ellipsoids(
-            np.asarray(ell_index, np.int64), np.asarray(ell_centre).reshape(-1, 3), np.asarray(ell_matrix).reshape(-1, 3, 3)
-        ),
+        moving_triangles=moving_tris,
+        ellipsoids=ellipsoids,
     )
 
 
