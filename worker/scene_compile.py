@@ -621,7 +621,7 @@ def compile_scene(
     tri_colors = np.zeros((0, 3, 4), np.float32)
     if any(c is not None for c in col_chunks):
         tri_colors = np.zeros((len(triangles), 3, 4), np.float32)
-        chunks = [c if c is not None else np.zeros((len(t), 3, 3)) for c, t in zip(col_chunks, tri_chunks, strict=True)]
+        chunks = [c if c is not None else np.zeros((n, 3, 3)) for c, n in zip(col_chunks, chunk_lengths, strict=True)]
         tri_colors[:, :, :3] = np.concatenate(chunks)
     light_table = alias_table(lights[:, 0, 3] if len(lights) and total > 0.0 else np.zeros(len(lights)))
     return CompiledScene(
