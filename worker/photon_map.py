@@ -1,11 +1,19 @@
-"""Photons and the hashed grid the gather kernel searches (kernels/integrators/photon_gather.cl).
+"""Photons and the cell table the gather kernel searches (kernels/integrators/photon_gather.cl).
 
-A photon is (position, surface normal, incoming direction, power). The grid has cells of edge
-2·r_max, so a query sphere of radius r_max overlaps at most the 2×2×2 block of
-cells nearest its centre; cells are hashed (the same hash as the kernel) into
-a power-of-two table and the photons sorted by bucket, so the device sees one
-(start, end) range per bucket. Different cells that share a bucket only cost
-distance tests: the kernel rejects photons farther than r_max.
+A photon is (position, surface normal, incoming direction, power). The photons of a
+pass are sorted into a uniform grid of cells of edge ``r_max / CELL_SPLIT``; the photons
+of one cell are contiguous on the device (sorted by cell, rows of cells next to each
+other), and a compact open-addressing hash table maps a cell's integer coordinates to
+its photon range. Only non-empty cells are in the table, and a lookup compares the
+cell's coordinates, so a cell is never confused with another that shares its hash.
+
+The gather visits the ``(2 CELL_SPLIT + 1)^3`` cells that can hold a photon within
+``r_max`` in a fixed order, nearest first (`search_offsets`), and skips a cell whose
+box is farther than the current k-th nearest photon: once it holds k photons, it only
+opens the few cells around the k-nearest radius, not the whole sphere of radius
+``r_max`` (which, with a dense map, holds many times k photons). The photons it finds
+are exactly the k nearest within ``r_max`` of the brute-force search, whatever the
+cell size.
 
 Photon lists travel as ``.npy`` bytes of a structured array (`PHOTON_DTYPE`):
 one per photon task on the farm, concatenated per pass. The format is defined once,
@@ -15,66 +23,144 @@ in `service.protocol.photons`; this module uses it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 
 # The wire format is the control plane's (service.protocol.photons): the API validates and joins what workers send.
 from service.protocol.photons import PHOTON_DTYPE, photons_from_bytes, photons_to_bytes
 
-__all__ = ["PHOTON_DTYPE", "PhotonGrid", "build_grid", "cell_hash", "photons_from_bytes", "photons_to_bytes", "radius_for_pass"]
+__all__ = [
+    "CELL_SPLIT",
+    "PHOTON_DTYPE",
+    "PhotonGrid",
+    "build_grid",
+    "cell_hash",
+    "photons_from_bytes",
+    "photons_to_bytes",
+    "radius_for_pass",
+    "search_offsets",
+]
+
+# Cells per r_max along an axis. Finer cells fit the k-nearest sphere more tightly
+# (fewer photons distance-tested) but cost more table lookups; measured on the Cornell
+# box map of bench/photon.py (1M photons emitted, k = 50).
+CELL_SPLIT = 2
+
+EMPTY = -1  # the cell index of an unused table slot
 
 
 def cell_hash(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray, mask: int) -> np.ndarray:
-    u = lambda a: a.astype(np.int32).view(np.uint32)
+    """The table slot a cell probes first (photon_cell_hash in the kernel)."""
+    u = lambda a: np.asarray(a).astype(np.int32).view(np.uint32)
     h = (u(ix) * np.uint32(73856093)) ^ (u(iy) * np.uint32(19349663)) ^ (u(iz) * np.uint32(83492791))
     return h & np.uint32(mask)
 
 
+@cache
+def search_offsets(split: int) -> np.ndarray:
+    """The cell offsets a query visits, as (dx, dy, dz, lower bound) int8 rows, nearest first.
+
+    The lower bound is sum(max(|d| - 1, 0)^2): a point anywhere in the centre cell is at
+    least sqrt(bound) cell edges from the offset cell, so once bound * edge^2 reaches the
+    current search radius^2, no later cell can hold a closer photon and the query stops.
+    """
+    r = np.arange(-split, split + 1)
+    d = np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
+    bound = (np.maximum(np.abs(d) - 1, 0) ** 2).sum(axis=1)
+    order = np.lexsort(((d**2).sum(axis=1), bound))  # by bound, then by distance of the centres
+    return np.concatenate([d[order], bound[order, None]], axis=1).astype(np.int8)
+
+
 @dataclass
 class PhotonGrid:
-    pos: np.ndarray  # (n, 4) float32, sorted by bucket
+    pos: np.ndarray  # (n, 4) float32, sorted by cell: position, normal (octahedral bits)
     dir: np.ndarray  # (n, 4) float32
     power: np.ndarray  # (n, 4) float32
-    cells: np.ndarray  # (buckets, 2) int32: [start, end) per bucket
-    mask: int
+    table: np.ndarray  # (slots, 4) int32: cell coordinates, cell index (EMPTY: unused slot)
+    starts: np.ndarray  # (cells + 1,) int32: photons of cell c are [starts[c], starts[c + 1])
+    offsets: np.ndarray  # (visits, 4) int8: search_offsets(split)
+    mask: int  # slots - 1
     origin: np.ndarray  # (3,) float32
     inv_cell: float
     r_max: float
+    split: int
 
     @property
     def grid_arg(self) -> np.ndarray:
         return np.array([*self.origin, self.inv_cell], np.float32)
 
 
-def build_grid(photons: np.ndarray, r_max: float) -> PhotonGrid:
-    n = len(photons)
-    buckets = 1 << max(4, int(np.ceil(np.log2(max(n, 1)))) + 1)
-    cell = 2.0 * r_max
-    pos = photons["pos"].astype(np.float32) if n else np.zeros((0, 3), np.float32)
-    origin = (pos.min(axis=0) - cell) if n else np.zeros(3, np.float32)
-    idx = np.floor((pos - origin) / cell).astype(np.int64)
-    h = cell_hash(idx[:, 0], idx[:, 1], idx[:, 2], buckets - 1) if n else np.zeros(0, np.uint32)
-    order = np.argsort(h, kind="stable")
-    hs = h[order]
-    starts = np.searchsorted(hs, np.arange(buckets, dtype=np.uint32), side="left")
-    ends = np.searchsorted(hs, np.arange(buckets, dtype=np.uint32), side="right")
+def _cell_order(idx: np.ndarray) -> np.ndarray:
+    """The permutation sorting cells (rows of idx, non-negative) by z, then y, then x."""
+    span = idx.max(axis=0).astype(np.float64) + 1 if len(idx) else np.ones(3)
+    if float(np.prod(span)) < 2.0**62:
+        nx, ny = int(span[0]), int(span[1])
+        key = (idx[:, 2] * ny + idx[:, 1]) * nx + idx[:, 0]
+        return np.argsort(key, kind="stable")
+    return np.lexsort((idx[:, 0], idx[:, 1], idx[:, 2]))
 
-    def four(a):
+
+def _hash_table(cells: np.ndarray) -> tuple[np.ndarray, int]:
+    """Open addressing with linear probing, at most half full: (table, mask)."""
+    n = len(cells)
+    slots = 1 << max(4, int(np.ceil(np.log2(max(2 * n, 1)))))
+    mask = slots - 1
+    table = np.full((slots, 4), EMPTY, np.int32)
+    pending = np.arange(n)
+    slot = cell_hash(cells[:, 0], cells[:, 1], cells[:, 2], mask).astype(np.int64)
+    while len(pending):
+        free = table[slot, 3] == EMPTY
+        # of the pending cells that found a free slot, the first per slot takes it
+        cand = np.flatnonzero(free)
+        _, first = np.unique(slot[cand], return_index=True)
+        won = cand[first]
+        table[slot[won], :3] = cells[pending[won]]
+        table[slot[won], 3] = pending[won]
+        lost = np.ones(len(pending), bool)
+        lost[won] = False
+        pending, slot = pending[lost], (slot[lost] + 1) & mask
+    return table, mask
+
+
+def build_grid(photons: np.ndarray, r_max: float, split: int = CELL_SPLIT) -> PhotonGrid:
+    """Sort a pass's photons into cells of edge r_max / split and build the cell table."""
+    n = len(photons)
+    cell = r_max / split
+    pos = photons["pos"].astype(np.float32)
+    origin = (pos.min(axis=0) - cell).astype(np.float32) if n else np.zeros(3, np.float32)
+    # The same float32 arithmetic as the kernel's cell of a query point.
+    inv_cell = np.float32(1.0 / cell)
+    idx = np.floor((pos - origin) * inv_cell).astype(np.int64)
+    order = _cell_order(idx)
+    sidx = idx[order]
+    new = np.ones(n, bool)
+    if n:
+        new[1:] = np.any(sidx[1:] != sidx[:-1], axis=1)
+    first = np.flatnonzero(new)
+    cells = sidx[first].astype(np.int32)
+    starts = np.append(first, n).astype(np.int32)
+    table, mask = _hash_table(cells)
+
+    def four(a: np.ndarray) -> np.ndarray:
         out = np.zeros((n, 4), np.float32)
         out[:, :3] = a[order]
         return out
 
-    pos4 = four(photons["pos"])
+    pos4 = four(pos)
     pos4[:, 3] = photons["normal"][order].view(np.float32)
     return PhotonGrid(
         pos=pos4,
         dir=four(photons["dir"]),
         power=four(photons["power"]),
-        cells=np.stack([starts, ends], axis=1).astype(np.int32),
-        mask=buckets - 1,
-        origin=origin.astype(np.float32),
-        inv_cell=float(1.0 / cell),
+        table=table,
+        starts=starts,
+        offsets=search_offsets(split),
+        mask=mask,
+        origin=origin,
+        inv_cell=float(inv_cell),
         r_max=float(r_max),
+        split=split,
     )
 
 

@@ -10,9 +10,14 @@
 //                  over the n nearest photons within the maximum radius r_max
 //                  (r = distance of the n-th nearest, which is then left out of the
 //                  sum to remove the k-NN bias; or r_max when fewer are found).
-// Photons live in a hashed uniform grid of cell size 2 r_max (worker/photon_map.py):
-// the sphere of radius r_max around x overlaps at most the 2x2x2 block of cells
-// nearest to it.
+// Photons live in a grid of cells of edge r_max / split (worker/photon_map.py): the
+// photons of a cell are contiguous, and an open-addressing table maps a cell's integer
+// coordinates to its range. The query visits the (2 split + 1)^3 cells that can hold a
+// photon within r_max, nearest first (the host's offsets table), and skips every cell
+// whose box lies beyond the current search radius: r_max until k photons are kept, then
+// the k-th nearest's distance. It keeps the k nearest in a max-heap, so a closer photon
+// replaces the farthest in log k steps. Skipping is exact: the photons kept are the k
+// nearest within r_max of a brute-force search.
 #include "scene/scene_data.cl"
 #include "lights/light.cl"
 #include "camera/camera.cl"
@@ -24,50 +29,91 @@ inline uint photon_cell_hash(int x, int y, int z, uint mask) {
     return (((uint)x * 73856093u) ^ ((uint)y * 19349663u) ^ ((uint)z * 83492791u)) & mask;
 }
 
+// The photon range [start, end) of cell c (empty when the cell holds no photon).
+inline int2 photon_cell_range(__global const int4* table, __global const int* starts, uint mask, int3 c) {
+    uint h = photon_cell_hash(c.x, c.y, c.z, mask);
+    for (;;) {   // the table is at most half full: an empty slot ends every probe sequence
+        int4 e = table[h];
+        if (e.w < 0) return (int2)(0, 0);
+        if (e.x == c.x && e.y == c.y && e.z == c.z) return (int2)(starts[e.w], starts[e.w + 1]);
+        h = (h + 1u) & mask;
+    }
+}
+
+// Max-heap of (squared distance, photon) in d2s/ids: the root is the farthest kept.
+inline void photon_heap_push(float* d2s, int* ids, int n, float d2, int id) {
+    int i = n;
+    while (i > 0) {
+        int parent = (i - 1) >> 1;
+        if (d2s[parent] >= d2) break;
+        d2s[i] = d2s[parent]; ids[i] = ids[parent];
+        i = parent;
+    }
+    d2s[i] = d2; ids[i] = id;
+}
+
+// Replace the root (the farthest) by a closer photon and restore the heap of n.
+inline void photon_heap_replace_root(float* d2s, int* ids, int n, float d2, int id) {
+    int i = 0;
+    for (;;) {
+        int l = 2 * i + 1;
+        if (l >= n) break;
+        int c = (l + 1 < n && d2s[l + 1] > d2s[l]) ? l + 1 : l;
+        if (d2s[c] <= d2) break;
+        d2s[i] = d2s[c]; ids[i] = ids[c];
+        i = c;
+    }
+    d2s[i] = d2; ids[i] = id;
+}
+
 // Photon estimate of reflected radiance at s toward wo (both in world space).
 inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 tt, float3 tb, float3 ns, float3 ng,
                               __global const float4* pos, __global const float4* dir, __global const float4* pow_,
-                              __global const int2* cells, uint mask, float4 grid, float r_max, int k_max) {
-    float inv_cell = grid.w;
-    float3 g = (p - grid.xyz) * inv_cell - 0.5f;
-    int gx = (int)floor(g.x), gy = (int)floor(g.y), gz = (int)floor(g.z);
+                              __global const int4* table, __global const int* starts, __global const char4* offsets,
+                              int n_offsets, uint mask, float4 grid, float r_max, int k_max) {
+    float3 g = (p - grid.xyz) * grid.w;
+    float3 cf = floor(g);
+    int3 c0 = convert_int3(cf);
+    float3 f = g - cf;                                  // position in the cell, [0, 1]
+    float edge = 1.0f / grid.w, edge2 = edge * edge;
     float r2max = r_max * r_max;
     float d2s[PHOTON_MAX_NEAREST];
     int ids[PHOTON_MAX_NEAREST];
     int n = 0;
-    float worst = 0.0f;   // largest d2 kept (when n == k_max)
-    int worst_i = 0;
-    for (int dz = 0; dz < 2; ++dz)
-    for (int dy = 0; dy < 2; ++dy)
-    for (int dx = 0; dx < 2; ++dx) {
-        int2 range = cells[photon_cell_hash(gx + dx, gy + dy, gz + dz, mask)];
+    float bound = r2max;   // search radius^2: r_max, then the k-th nearest kept
+    for (int o = 0; o < n_offsets; ++o) {
+        char4 off = offsets[o];
+        if ((float)off.w * edge2 >= bound) break;   // this cell and all later ones are too far
+        float3 d = convert_float3(off.xyz);
+        // distance from p to the cell's box, per axis, in cell edges
+        float3 gap = select((float3)(0.0f), select(f - d - 1.0f, d - f, d > 0.0f), d != 0.0f);
+        if (dot(gap, gap) * edge2 >= bound) continue;
+        int2 range = photon_cell_range(table, starts, mask, c0 + convert_int3(off.xyz));
         for (int j = range.x; j < range.y; ++j) {
-            float3 d = pos[j].xyz - p;
-            float d2 = dot(d, d);
-            if (d2 >= r2max) continue;
+            float4 pj = pos[j];
+            float3 dj = pj.xyz - p;
+            float d2 = dot(dj, dj);
+            if (d2 >= bound) continue;
             // Only photons on a surface like this one count: not those of a wall meeting
             // it at a corner (colour would bleed), nor of the other side of a thin wall.
-            if (dot(decode_unit_vector(as_uint(pos[j].w)), ng) < 0.9f) continue;
+            if (dot(decode_unit_vector(as_uint(pj.w)), ng) < 0.9f) continue;
             if (n < k_max) {
-                d2s[n] = d2; ids[n] = j;
-                if (d2 > worst) { worst = d2; worst_i = n; }
-                ++n;
-            } else if (d2 < worst) {
-                d2s[worst_i] = d2; ids[worst_i] = j;
-                worst = 0.0f;
-                for (int q = 0; q < n; ++q) if (d2s[q] > worst) { worst = d2s[q]; worst_i = q; }
+                photon_heap_push(d2s, ids, n, d2, j);
+                if (++n == k_max) bound = d2s[0];
+            } else {
+                photon_heap_replace_root(d2s, ids, n, d2, j);
+                bound = d2s[0];
             }
         }
     }
     if (n == 0) return (float3)(0.0f);
     // With n = k photons the radius is set by the k-th, which lies on the boundary:
     // sum/(pi r^2) would overestimate by k/(k-1) (the k-NN density bias), so that
-    // photon is left out of the sum. Fewer than k photons: the radius is r_max.
+    // photon (the heap's root) is left out of the sum. Fewer than k photons: the radius is r_max.
     int full = (n == k_max && k_max > 1);
-    float r2 = full ? worst : r2max;
+    float r2 = full ? d2s[0] : r2max;
     float3 sum = (float3)(0.0f);
-    for (int q = 0; q < n; ++q) {
-        if (full && q == worst_i) continue;
+    for (int q = full; q < n; ++q) {
         int j = ids[q];
         float3 wi_l = to_local(dir[j].xyz, tt, tb, ns);
         if (wi_l.z <= 1e-4f) continue;
@@ -84,8 +130,10 @@ __kernel void photon_gather(
     __global const float4* restrict ph_pos,
     __global const float4* restrict ph_dir,
     __global const float4* restrict ph_power,
-    __global const int2* restrict ph_cells,
-    uint ph_mask, float4 ph_grid, float r_max, int k_max,
+    __global const int4* restrict ph_table,
+    __global const int* restrict ph_starts,
+    __global const char4* restrict ph_offsets,
+    int ph_n_offsets, uint ph_mask, float4 ph_grid, float r_max, int k_max,
     SAMPLE_PARAMS)
 {
     int gid = get_global_id(0);
@@ -142,8 +190,8 @@ __kernel void photon_gather(
                                       &shadow.o, &shadow.d, &shadow.tmax) &&
                 !scene_occluded(&geo, &shadow))
                 L += beta * f * ls.Le / ls.pdf;
-            L += beta * photon_estimate(&m, s.p, wo_l, tt, tb, ns, ng, ph_pos, ph_dir, ph_power, ph_cells,
-                                        ph_mask, ph_grid, r_max, k_max);
+            L += beta * photon_estimate(&m, s.p, wo_l, tt, tb, ns, ng, ph_pos, ph_dir, ph_power, ph_table,
+                                        ph_starts, ph_offsets, ph_n_offsets, ph_mask, ph_grid, r_max, k_max);
             break;
         }
         BsdfSample bs;

@@ -161,7 +161,10 @@ class PhotonGatherer:
                 a = np.zeros(4, a.dtype)
             return cl.Buffer(self.device.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a)
 
-        self.grids[pass_index] = (grid, [buf(grid.pos), buf(grid.dir), buf(grid.power), buf(grid.cells)])
+        self.grids[pass_index] = (
+            grid,
+            [buf(grid.pos), buf(grid.dir), buf(grid.power), buf(grid.table), buf(grid.starts), buf(grid.offsets)],
+        )
 
     def use_pass(self, pass_index: int) -> None:
         self.grid, self.grid_buffers = self.grids[pass_index]
@@ -185,6 +188,7 @@ class PhotonGatherer:
             i32(integ.max_depth),
             i32(integ.direct_lighting == "nee"),
             *self.grid_buffers,
+            i32(len(self.grid.offsets)),
             np.uint32(self.grid.mask),
             self.grid.grid_arg,
             np.float32(self.grid.r_max),
