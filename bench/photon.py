@@ -1,31 +1,46 @@
-"""Photon mapping throughput: photons traced per second, gather seconds per megapixel.
+"""Photon mapping throughput, and the cost of a gather sample against a path-tracing sample.
 
-``python -m bench.photon [--photons 1000000]`` traces one pass of the caustic example
-(examples/caustic.json: a glass sphere under a small light) and of the Cornell box,
-then gathers 1 spp over their films, after a warm-up that pays for program builds.
-Reports photons emitted/s and stored/s, the grid build time, and gather seconds per
-megapixel per sample, with the path tracer's seconds for the same pixels in the same
-run as the reference ratio. Prints which PoCL ran.
+``python -m bench.photon [--photons 1000000] [--spp 32] [--rounds 3] [--tile-stride 4]``
+traces one pass of the caustic example (examples/caustic.json: a glass sphere under a
+small light) and of the Cornell box, after a warm-up that pays for program builds, and
+reports photons emitted/s and stored/s and the photon grid's build time.
+
+Then it renders the same tiles (every ``--tile-stride``-th of the film) with the photon
+gather and with the path tracer (the scene's own depth, next-event estimation),
+interleaved tile by tile (gather tile, path tile, gather tile, ...) so that the load of
+a shared machine falls on both alike, at ``--spp`` samples per pixel (32: the launch size
+a 32-px tile gets in a real render, worker.render.MIN_PASS_ITEMS). Each round gives the
+ratio gather-sample cost / path-sample cost, in CPU-seconds of the process (all threads)
+and in wall seconds; the table prints the median over rounds (``gather/path``).
+Prints which PoCL ran.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def measure(path: Path, photons: int) -> dict:
+def _time_tile(renderer, tile) -> tuple[float, float]:
+    c0, t0 = time.process_time(), time.perf_counter()
+    renderer.render_tile(tile)
+    return time.process_time() - c0, time.perf_counter() - t0
+
+
+def measure(path: Path, photons: int, spp: int, rounds: int, tile_stride: int) -> dict:
     from service.scene import validate_scene
     from service.scene.tiles import tile_grid
     from worker.photon_map import build_grid
     from worker.render import SceneRenderer
 
     d = json.loads(path.read_text())
-    d["integrator"] = {**d.get("integrator", {}), "type": "photon", "photons": photons, "photon_tasks": 1, "passes": 1, "spp": 1}
+    integ = {**d.get("integrator", {}), "type": "photon", "photons": photons, "photon_tasks": 1, "passes": 1, "spp": spp}
+    d["integrator"] = integ
     scene = validate_scene(d)
     r = SceneRenderer(scene)
     r.trace_photons(0, 0)  # warm-up build + launch
@@ -35,50 +50,66 @@ def measure(path: Path, photons: int) -> dict:
     t0 = time.perf_counter()
     build_grid(stored, r.integrator.radius(0))
     grid_s = time.perf_counter() - t0
+    r.photon_source = lambda _pass: stored
     r._use_photon_pass(0)
-    tiles = tile_grid(scene.film)
-    r.render_tile(tiles[0])
-    t0 = time.perf_counter()
-    for t in tiles:
-        r.render_tile(t)
-    gather_s = time.perf_counter() - t0
-    path_scene = dict(d, integrator={"type": "path", "spp": 1, "max_depth": scene.integrator.max_depth})
+    path_scene = dict(d, integrator={"type": "path", "spp": spp, "max_depth": scene.integrator.max_depth})
     pr = SceneRenderer(validate_scene(path_scene))
+    tiles = tile_grid(scene.film)[::tile_stride]
+    r.render_tile(tiles[0])
     pr.render_tile(tiles[0])
-    t0 = time.perf_counter()
-    for t in tiles:
-        pr.render_tile(t)
-    path_s = time.perf_counter() - t0
-    mpix = scene.film.width * scene.film.height / 1e6
+    cpu_ratios, wall_ratios = [], []
+    g_cpu = g_wall = p_cpu = p_wall = 0.0
+    for _ in range(rounds):
+        gc = gw = pc = pw = 0.0
+        for t in tiles:
+            c, w = _time_tile(r, t)
+            gc, gw = gc + c, gw + w
+            c, w = _time_tile(pr, t)
+            pc, pw = pc + c, pw + w
+        cpu_ratios.append(gc / pc)
+        wall_ratios.append(gw / pw)
+        g_cpu, g_wall, p_cpu, p_wall = g_cpu + gc, g_wall + gw, p_cpu + pc, p_wall + pw
+    samples = rounds * spp * sum(t.pixels for t in tiles)
     return {
         "name": path.stem,
         "photons": photons,
         "stored": len(stored),
         "trace_s": trace_s,
         "grid_s": grid_s,
-        "gather_s_per_mpix": gather_s / mpix,
-        "path_s_per_mpix": path_s / mpix,
+        "gather_cpu_us": g_cpu / samples * 1e6,
+        "path_cpu_us": p_cpu / samples * 1e6,
+        "gather_wall_us": g_wall / samples * 1e6,
+        "path_wall_us": p_wall / samples * 1e6,
+        "cpu_ratio": statistics.median(cpu_ratios),
+        "wall_ratio": statistics.median(wall_ratios),
+        "cpu_ratios": cpu_ratios,
     }
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description="photon pass and gather throughput")
-    ap.add_argument("--photons", type=int, default=1_000_000)
+    ap = argparse.ArgumentParser(description="photon pass and gather throughput; gather sample cost / path sample cost")
+    ap.add_argument("--photons", type=int, default=1_000_000, help="photons emitted in the pass")
+    ap.add_argument("--spp", type=int, default=32, help="samples per pixel of each timed tile (one launch)")
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds over the tiles; the ratio is their median")
+    ap.add_argument("--tile-stride", type=int, default=4, help="time every n-th tile of the film")
+    ap.add_argument("--scene", action="append", help="examples/ file name (default: caustic.json and cornell-box.json)")
     args = ap.parse_args()
     from worker.device import default_device
 
     print(f"device: {default_device().description()}")
     print(
         f"{'scene':<14} {'photons':>9} {'stored':>9} {'Mphotons/s':>10} {'stored M/s':>10} {'grid s':>7} "
-        f"{'gather s/MPix/spp':>17} {'path s/MPix/spp':>15}"
+        f"{'gather us':>9} {'path us':>8} {'gather/path cpu':>15} {'wall':>6}"
     )
-    for name in ("caustic.json", "cornell-box.json"):
-        m = measure(ROOT / "examples" / name, args.photons)
+    for name in args.scene or ["caustic.json", "cornell-box.json"]:
+        m = measure(ROOT / "examples" / name, args.photons, args.spp, args.rounds, args.tile_stride)
         print(
             f"{m['name']:<14} {m['photons']:>9} {m['stored']:>9} {m['photons'] / m['trace_s'] / 1e6:>10.2f} "
-            f"{m['stored'] / m['trace_s'] / 1e6:>10.2f} {m['grid_s']:>7.2f} {m['gather_s_per_mpix']:>17.2f} "
-            f"{m['path_s_per_mpix']:>15.2f}"
+            f"{m['stored'] / m['trace_s'] / 1e6:>10.2f} {m['grid_s']:>7.2f} {m['gather_cpu_us']:>9.2f} "
+            f"{m['path_cpu_us']:>8.2f} {m['cpu_ratio']:>15.2f} {m['wall_ratio']:>6.2f}"
+            f"   (rounds: {' '.join(f'{x:.2f}' for x in m['cpu_ratios'])})"
         )
+    print("gather us / path us: CPU microseconds per sample (all threads); ratios: medians of interleaved rounds")
 
 
 if __name__ == "__main__":
