@@ -40,6 +40,18 @@ inline int2 photon_cell_range(__global const int4* table, __global const int* st
     }
 }
 
+// Whether a photon's surface normal (octahedral bits) is within acos(0.9) of ng:
+// dot(normalize(v), ng) >= 0.9 for the decoded v, without the square root and division.
+inline int photon_normal_matches(uint e, float3 ng) {
+    float2 q = (float2)((float)(e & 0xFFFFu), (float)(e >> 16)) * (2.0f / 65535.0f) - 1.0f;
+    float3 v = (float3)(q.x, q.y, 1.0f - fabs(q.x) - fabs(q.y));
+    float t = fmax(-v.z, 0.0f);
+    v.x += v.x >= 0.0f ? -t : t;
+    v.y += v.y >= 0.0f ? -t : t;
+    float c = dot(v, ng);
+    return c > 0.0f && c * c >= 0.81f * dot(v, v);
+}
+
 // Max-heap of (squared distance, photon) in d2s/ids: the root is the farthest kept.
 inline void photon_heap_push(float* d2s, int* ids, int n, float d2, int id) {
     int i = n;
@@ -96,7 +108,7 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
             if (d2 >= bound) continue;
             // Only photons on a surface like this one count: not those of a wall meeting
             // it at a corner (colour would bleed), nor of the other side of a thin wall.
-            if (dot(decode_unit_vector(as_uint(pj.w)), ng) < 0.9f) continue;
+            if (!photon_normal_matches(as_uint(pj.w), ng)) continue;
             if (n < k_max) {
                 photon_heap_push(d2s, ids, n, d2, j);
                 if (++n == k_max) bound = d2s[0];
@@ -136,8 +148,13 @@ __kernel void photon_gather(
     int ph_n_offsets, uint ph_mask, float4 ph_grid, float r_max, int k_max,
     SAMPLE_PARAMS)
 {
-    int gid = get_global_id(0);
-    if (gid >= tile_w * tile_h * n_samples) return;
+    // Work-items run pixel-major (consecutive items: the samples of one pixel), so that a
+    // work-group's queries land in the same few cells and find their photons in cache;
+    // sample-major (the item order of the outputs) would sweep the whole tile's photons
+    // between two visits of a cell. The outputs keep their layout: item = s * pixels + p.
+    int wi = get_global_id(0);
+    if (wi >= tile_w * tile_h * n_samples) return;
+    int gid = (wi % n_samples) * (tile_w * tile_h) + wi / n_samples;
     const SceneGeometry geo = scene_geometry(GEOMETRY_PARAMS_ARGS);
     SceneData sd = scene_data(SCENE_DATA_PARAMS_ARGS);
     Camera cam = CAMERA_OF_PARAMS();
