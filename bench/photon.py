@@ -92,9 +92,14 @@ def main() -> None:
     ap.add_argument("--spp", type=int, default=32, help="samples per pixel of each timed tile (one launch)")
     ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds over the tiles; the ratio is their median")
     ap.add_argument("--tile-stride", type=int, default=4, help="time every n-th tile of the film")
+    ap.add_argument("--cell-split", type=int, help="photon grid cells per r_max (worker.photon_map.CELL_SPLIT)")
     ap.add_argument("--scene", action="append", help="examples/ file name (default: caustic.json and cornell-box.json)")
     args = ap.parse_args()
+    from worker import photon_map
     from worker.device import default_device
+
+    if args.cell_split:
+        photon_map.CELL_SPLIT = args.cell_split
 
     print(f"device: {default_device().description()}")
     print(

@@ -75,8 +75,7 @@ def search_offsets(split: int) -> np.ndarray:
 @dataclass
 class PhotonGrid:
     pos: np.ndarray  # (n, 4) float32, sorted by cell: position, normal (octahedral bits)
-    dir: np.ndarray  # (n, 4) float32
-    power: np.ndarray  # (n, 4) float32
+    dir_power: np.ndarray  # (n, 2, 4) float32: direction the photon came from, power (one cache line apart at most)
     table: np.ndarray  # (slots, 4) int32: cell coordinates, cell index (EMPTY: unused slot)
     starts: np.ndarray  # (cells + 1,) int32: photons of cell c are [starts[c], starts[c + 1])
     offsets: np.ndarray  # (visits, 4) int8: search_offsets(split)
@@ -123,8 +122,9 @@ def _hash_table(cells: np.ndarray) -> tuple[np.ndarray, int]:
     return table, mask
 
 
-def build_grid(photons: np.ndarray, r_max: float, split: int = CELL_SPLIT) -> PhotonGrid:
-    """Sort a pass's photons into cells of edge r_max / split and build the cell table."""
+def build_grid(photons: np.ndarray, r_max: float, split: int | None = None) -> PhotonGrid:
+    """Sort a pass's photons into cells of edge r_max / split (default CELL_SPLIT) and build the cell table."""
+    split = CELL_SPLIT if split is None else split
     n = len(photons)
     cell = r_max / split
     pos = photons["pos"].astype(np.float32)
@@ -151,8 +151,7 @@ def build_grid(photons: np.ndarray, r_max: float, split: int = CELL_SPLIT) -> Ph
     pos4[:, 3] = photons["normal"][order].view(np.float32)
     return PhotonGrid(
         pos=pos4,
-        dir=four(photons["dir"]),
-        power=four(photons["power"]),
+        dir_power=np.stack([four(photons["dir"]), four(photons["power"])], axis=1),
         table=table,
         starts=starts,
         offsets=search_offsets(split),

@@ -80,7 +80,7 @@ inline void photon_heap_replace_root(float* d2s, int* ids, int n, float d2, int 
 
 // Photon estimate of reflected radiance at s toward wo (both in world space).
 inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 tt, float3 tb, float3 ns, float3 ng,
-                              __global const float4* pos, __global const float4* dir, __global const float4* pow_,
+                              __global const float4* pos, __global const float4* dir_power,
                               __global const int4* table, __global const int* starts, __global const char4* offsets,
                               int n_offsets, uint mask, float4 grid, float r_max, int k_max) {
     float3 g = (p - grid.xyz) * grid.w;
@@ -93,8 +93,12 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
     int ids[PHOTON_MAX_NEAREST];
     int n = 0;
     float bound = r2max;   // search radius^2: r_max, then the k-th nearest kept
+    // Mirror the visiting order per axis so that of two cells equally far in the table the
+    // one on p's side comes first: the k nearest fill sooner, the search radius falls sooner.
+    int3 side = select((int3)(1), (int3)(-1), isgreaterequal(f, (float3)(0.5f)));
     for (int o = 0; o < n_offsets; ++o) {
         char4 off = offsets[o];
+        off.xyz = convert_char3(convert_int3(off.xyz) * side);
         if ((float)off.w * edge2 >= bound) break;   // this cell and all later ones are too far
         float3 d = convert_float3(off.xyz);
         // distance from p to the cell's box, per axis, in cell edges
@@ -127,9 +131,9 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
     float3 sum = (float3)(0.0f);
     for (int q = full; q < n; ++q) {
         int j = ids[q];
-        float3 wi_l = to_local(dir[j].xyz, tt, tb, ns);
+        float3 wi_l = to_local(dir_power[2 * j].xyz, tt, tb, ns);
         if (wi_l.z <= 1e-4f) continue;
-        sum += bsdf_eval(m, wo_l, wi_l) / wi_l.z * pow_[j].xyz;   // f_r (eval includes cos)
+        sum += bsdf_eval(m, wo_l, wi_l) / wi_l.z * dir_power[2 * j + 1].xyz;   // f_r (eval includes cos)
     }
     return sum * (1.0f / (PI_F * r2));
 }
@@ -140,8 +144,7 @@ __kernel void photon_gather(
     CAMERA_TILE_PARAMS,
     uint seed, int max_depth, int use_nee,
     __global const float4* restrict ph_pos,
-    __global const float4* restrict ph_dir,
-    __global const float4* restrict ph_power,
+    __global const float4* restrict ph_dir_power,
     __global const int4* restrict ph_table,
     __global const int* restrict ph_starts,
     __global const char4* restrict ph_offsets,
@@ -207,7 +210,7 @@ __kernel void photon_gather(
                                       &shadow.o, &shadow.d, &shadow.tmax) &&
                 !scene_occluded(&geo, &shadow))
                 L += beta * f * ls.Le / ls.pdf;
-            L += beta * photon_estimate(&m, s.p, wo_l, tt, tb, ns, ng, ph_pos, ph_dir, ph_power, ph_table,
+            L += beta * photon_estimate(&m, s.p, wo_l, tt, tb, ns, ng, ph_pos, ph_dir_power, ph_table,
                                         ph_starts, ph_offsets, ph_n_offsets, ph_mask, ph_grid, r_max, k_max);
             break;
         }
