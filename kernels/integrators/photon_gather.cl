@@ -17,7 +17,7 @@
 // whose box lies beyond the current search radius: r_max until k photons are kept, then
 // the k-th nearest's distance. It keeps the k nearest in a max-heap, so a closer photon
 // replaces the farthest in log k steps. Skipping is exact: the photons kept are the k
-// nearest within r_max of a brute-force search.
+// nearest within r_max of a brute-force search (docs/photon-mapping.md).
 #include "scene/scene_data.cl"
 #include "lights/light.cl"
 #include "camera/camera.cl"
