@@ -48,7 +48,7 @@ def measure(path: Path, photons: int, spp: int, rounds: int, tile_stride: int) -
     stored = r.trace_photons(0, 0)
     trace_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    build_grid(stored, r.integrator.radius(0))
+    grid = build_grid(stored, r.integrator.radius(0), k=r.integrator.k)
     grid_s = time.perf_counter() - t0
     r.photon_source = lambda _pass: stored
     r._use_photon_pass(0)
@@ -76,6 +76,7 @@ def measure(path: Path, photons: int, spp: int, rounds: int, tile_stride: int) -
         "stored": len(stored),
         "trace_s": trace_s,
         "grid_s": grid_s,
+        "split": grid.split,
         "gather_cpu_us": g_cpu / samples * 1e6,
         "path_cpu_us": p_cpu / samples * 1e6,
         "gather_wall_us": g_wall / samples * 1e6,
@@ -92,7 +93,7 @@ def main() -> None:
     ap.add_argument("--spp", type=int, default=32, help="samples per pixel of each timed tile (one launch)")
     ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds over the tiles; the ratio is their median")
     ap.add_argument("--tile-stride", type=int, default=4, help="time every n-th tile of the film")
-    ap.add_argument("--cell-split", type=int, help="photon grid cells per r_max (worker.photon_map.CELL_SPLIT)")
+    ap.add_argument("--cell-split", type=float, help="photon grid cells per r_max (default: chosen per map, worker.photon_map.cell_split)")
     ap.add_argument("--scene", action="append", help="examples/ file name (default: caustic.json and cornell-box.json)")
     args = ap.parse_args()
     from worker import photon_map
@@ -112,7 +113,7 @@ def main() -> None:
             f"{m['name']:<14} {m['photons']:>9} {m['stored']:>9} {m['photons'] / m['trace_s'] / 1e6:>10.2f} "
             f"{m['stored'] / m['trace_s'] / 1e6:>10.2f} {m['grid_s']:>7.2f} {m['gather_cpu_us']:>9.2f} "
             f"{m['path_cpu_us']:>8.2f} {m['cpu_ratio']:>15.2f} {m['wall_ratio']:>6.2f}"
-            f"   (rounds: {' '.join(f'{x:.2f}' for x in m['cpu_ratios'])})"
+            f"   (cells per r_max {m['split']:g}; rounds: {' '.join(f'{x:.2f}' for x in m['cpu_ratios'])})"
         )
     print("gather us / path us: CPU microseconds per sample (all threads); ratios: medians of interleaved rounds")
 

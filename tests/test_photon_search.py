@@ -143,7 +143,7 @@ def corner_case():
     return ph, q, qn, {(r_max, k): brute_force(ph, q, qn, r_max, k) for r_max, k in ((0.05, 16), (0.02, 50))}
 
 
-@pytest.mark.parametrize("split", [1, 2, 3])
+@pytest.mark.parametrize("split", [0.5, 1.0, 2.0, 3.0])
 def test_gather_finds_the_brute_force_nearest_photons(estimate_kernel, corner_case, split):
     ph, q, qn, reference = corner_case
     for (r_max, k), want in reference.items():
@@ -153,9 +153,9 @@ def test_gather_finds_the_brute_force_nearest_photons(estimate_kernel, corner_ca
 
 
 def test_search_offsets_cover_the_sphere_nearest_first():
-    for split in (1, 2, 3):
-        off = search_offsets(split).astype(int)
-        assert len(off) == (2 * split + 1) ** 3 == len({tuple(o) for o in off[:, :3]})
+    for reach in (1, 2, 3):
+        off = search_offsets(reach).astype(int)
+        assert len(off) == (2 * reach + 1) ** 3 == len({tuple(o) for o in off[:, :3]})
         bound = (np.maximum(np.abs(off[:, :3]) - 1, 0) ** 2).sum(axis=1)
         np.testing.assert_array_equal(off[:, 3], bound)
         assert np.all(np.diff(bound) >= 0), "the query stops at the first cell beyond its radius"

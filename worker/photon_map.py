@@ -32,6 +32,7 @@ from service.protocol.photons import PHOTON_DTYPE, photons_from_bytes, photons_t
 
 __all__ = [
     "CELL_SPLIT",
+    "cell_split",
     "PHOTON_DTYPE",
     "PhotonGrid",
     "build_grid",
@@ -42,10 +43,28 @@ __all__ = [
     "search_offsets",
 ]
 
-# Cells per r_max along an axis. Finer cells fit the k-nearest sphere more tightly
-# (fewer photons distance-tested) but cost more table lookups; measured on the Cornell
-# box map of bench/photon.py (1M photons emitted, k = 50).
-CELL_SPLIT = 2
+# Cells per r_max along an axis, or None: chosen per map by `cell_split`. Finer cells
+# fit the k-nearest sphere more tightly (fewer photons distance-tested) but cost more
+# table lookups, which only pays where the k nearest lie well inside r_max.
+CELL_SPLIT: float | None = None
+
+
+def cell_split(pos: np.ndarray, r_max: float, k: int) -> float:
+    """Cells per r_max for a map: 2 where a cell of edge r_max holds k photons or more on
+    average (the k nearest are much closer than r_max), 1 down to k/8, else 1/2 (cells of
+    2 r_max: a query opens about 7). Measured with bench/photon.py (k = 50): the Cornell box
+    with 1M photons emitted (112 per cell) 7.0x a path sample with 2, 8.6x with 1; with 200k
+    (22 per cell) 4.6x with 1, 6.9x with 2; the caustic example (2 per cell) 2.0x with 1/2,
+    2.7x with 1. The occupancy is estimated on at most 65536 of the photons (it can only
+    come out high: a subsample leaves cells out)."""
+    n = len(pos)
+    if n == 0:
+        return 1.0
+    sample = pos[:: max(1, n // 65536)]
+    cells = np.unique(np.floor((sample - sample.min(axis=0)) / r_max).astype(np.int64), axis=0)
+    occupancy = n / len(cells)
+    return 2.0 if occupancy >= k else 1.0 if occupancy >= k / 8 else 0.5
+
 
 EMPTY = -1  # the cell index of an unused table slot
 
@@ -58,14 +77,15 @@ def cell_hash(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray, mask: int) -> np.n
 
 
 @cache
-def search_offsets(split: int) -> np.ndarray:
-    """The cell offsets a query visits, as (dx, dy, dz, lower bound) int8 rows, nearest first.
+def search_offsets(reach: int) -> np.ndarray:
+    """The cell offsets a query visits, as (dx, dy, dz, lower bound) int8 rows, nearest first:
+    every cell within ``reach`` = ceil(cells per r_max) of the centre one on each axis.
 
     The lower bound is sum(max(|d| - 1, 0)^2): a point anywhere in the centre cell is at
     least sqrt(bound) cell edges from the offset cell, so once bound * edge^2 reaches the
     current search radius^2, no later cell can hold a closer photon and the query stops.
     """
-    r = np.arange(-split, split + 1)
+    r = np.arange(-reach, reach + 1)
     d = np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
     bound = (np.maximum(np.abs(d) - 1, 0) ** 2).sum(axis=1)
     order = np.lexsort(((d**2).sum(axis=1), bound))  # by bound, then by distance of the centres
@@ -78,12 +98,12 @@ class PhotonGrid:
     dir_power: np.ndarray  # (n, 2, 4) float32: direction the photon came from, power (one cache line apart at most)
     table: np.ndarray  # (slots, 4) int32: cell coordinates, cell index (EMPTY: unused slot)
     starts: np.ndarray  # (cells + 1,) int32: photons of cell c are [starts[c], starts[c + 1])
-    offsets: np.ndarray  # (visits, 4) int8: search_offsets(split)
+    offsets: np.ndarray  # (visits, 4) int8: search_offsets(ceil(split))
     mask: int  # slots - 1
     origin: np.ndarray  # (3,) float32
     inv_cell: float
     r_max: float
-    split: int
+    split: float
 
     @property
     def grid_arg(self) -> np.ndarray:
@@ -122,12 +142,16 @@ def _hash_table(cells: np.ndarray) -> tuple[np.ndarray, int]:
     return table, mask
 
 
-def build_grid(photons: np.ndarray, r_max: float, split: int | None = None) -> PhotonGrid:
-    """Sort a pass's photons into cells of edge r_max / split (default CELL_SPLIT) and build the cell table."""
-    split = CELL_SPLIT if split is None else split
+def build_grid(photons: np.ndarray, r_max: float, split: float | None = None, k: int = 50) -> PhotonGrid:
+    """Sort a pass's photons into cells of edge r_max / split and build the cell table.
+
+    split: cells per r_max; default CELL_SPLIT, or when that is None `cell_split` for the
+    photons and k (the photons of the estimate)."""
     n = len(photons)
-    cell = r_max / split
     pos = photons["pos"].astype(np.float32)
+    if split is None:
+        split = CELL_SPLIT if CELL_SPLIT is not None else cell_split(pos, r_max, k)
+    cell = r_max / split
     origin = (pos.min(axis=0) - cell).astype(np.float32) if n else np.zeros(3, np.float32)
     # The same float32 arithmetic as the kernel's cell of a query point.
     inv_cell = np.float32(1.0 / cell)
@@ -154,7 +178,7 @@ def build_grid(photons: np.ndarray, r_max: float, split: int | None = None) -> P
         dir_power=np.stack([four(photons["dir"]), four(photons["power"])], axis=1),
         table=table,
         starts=starts,
-        offsets=search_offsets(split),
+        offsets=search_offsets(int(np.ceil(split))),
         mask=mask,
         origin=origin,
         inv_cell=float(inv_cell),

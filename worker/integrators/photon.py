@@ -152,7 +152,7 @@ class PhotonGatherer:
         """Build and upload the grid of one pass's photons (once per pass and renderer)."""
         import pyopencl as cl
 
-        grid = build_grid(photons, self.radius(pass_index))
+        grid = build_grid(photons, self.radius(pass_index), k=self.k)
         mf = cl.mem_flags
 
         def buf(a):
