@@ -1,13 +1,14 @@
 """Photons and the cell table the gather kernel searches (kernels/integrators/photon_gather.cl).
 
 A photon is (position, surface normal, incoming direction, power). The photons of a
-pass are sorted into a uniform grid of cells of edge ``r_max / CELL_SPLIT``; the photons
+pass are sorted into a uniform grid of cells of edge ``r_max / split`` (split chosen
+per map from its density, `cell_split`; docs/photon-mapping.md); the photons
 of one cell are contiguous on the device (sorted by cell, rows of cells next to each
 other), and a compact open-addressing hash table maps a cell's integer coordinates to
 its photon range. Only non-empty cells are in the table, and a lookup compares the
 cell's coordinates, so a cell is never confused with another that shares its hash.
 
-The gather visits the ``(2 CELL_SPLIT + 1)^3`` cells that can hold a photon within
+The gather visits the ``(2 ceil(split) + 1)^3`` cells that can hold a photon within
 ``r_max`` in a fixed order, nearest first (`search_offsets`), and skips a cell whose
 box is farther than the current k-th nearest photon: once it holds k photons, it only
 opens the few cells around the k-nearest radius, not the whole sphere of radius
