@@ -29,7 +29,7 @@ import pytest
 
 from service.importers import Options, import_path
 from service.scene import validate_scene
-from tests.image_blocks import blocks
+from tests.image_blocks import assert_blocks_agree, assert_means_agree, blocks
 from worker.assets import AssetSource
 from worker.render import render_frame
 
@@ -85,12 +85,9 @@ def test_exact_plugins_import_without_warnings(ours_and_reference):
 def test_channel_means_agree(ours_and_reference):
     name, ours, ref, _ = ours_and_reference
     assert ours.shape == ref.shape
-    np.testing.assert_allclose(ours.mean(axis=(0, 1)), ref.mean(axis=(0, 1)), rtol=_bounds(name)["means_rtol"], err_msg=name)
+    assert_means_agree(name, ours, ref, _bounds(name)["means_rtol"])
 
 
 def test_16x16_block_errors_are_noise_sized(ours_and_reference):
     name, ours, ref, _ = ours_and_reference
-    bo, br = blocks(ours, 16), blocks(ref, 16)
-    rel = np.abs(bo - br) / (br + 0.05)
-    assert rel.mean() < _bounds(name)["blocks_mean"], f"{name}: mean relative error of 16x16 blocks {rel.mean():.4f}"
-    assert rel.max() < _bounds(name)["blocks_max"], f"{name}: worst 16x16 block {rel.max():.4f}"
+    assert_blocks_agree(name, ours, ref, _bounds(name)["blocks_mean"], _bounds(name)["blocks_max"])

@@ -28,7 +28,7 @@ import numpy as np
 import pytest
 
 from service.scene import validate_scene
-from tests.image_blocks import blocks
+from tests.image_blocks import assert_blocks_agree, assert_means_agree, blocks
 from tests.scenes import scene
 from worker.assets import AssetSource
 from worker.render import render_frame
@@ -69,15 +69,12 @@ def test_each_feature_uses_what_it_is_named_for():
 
 def test_channel_means_agree(ours_and_reference):
     name, ours, ref = ours_and_reference
-    np.testing.assert_allclose(ours.mean(axis=(0, 1)), ref.mean(axis=(0, 1)), rtol=5e-3, err_msg=name)
+    assert_means_agree(name, ours, ref)
 
 
 def test_block_errors_are_noise_sized(ours_and_reference):
     name, ours, ref = ours_and_reference
-    bo, br = blocks(ours, 16), blocks(ref, 16)
-    rel = np.abs(bo - br) / (br + 0.05)
-    assert rel.mean() < 0.004, f"{name}: mean relative error of 16x16 blocks: {rel.mean():.4f}"
-    assert rel.max() < 0.015, f"{name}: worst 16x16 block: {rel.max():.4f}"
+    assert_blocks_agree(name, ours, ref, 0.004, 0.015)
 
 
 def test_the_texture_lands_where_mitsuba_has_it(ours_and_reference):

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from service.scene import validate_scene
-from tests.image_blocks import blocks
+from tests.image_blocks import assert_blocks_agree, assert_means_agree, blocks
 from worker.render import render_frame
 
 DATA = Path(__file__).with_name("data") / "materials"
@@ -48,15 +48,12 @@ def test_every_new_material_has_a_reference():
 
 def test_channel_means_agree(ours_and_reference):
     name, ours, ref = ours_and_reference
-    np.testing.assert_allclose(ours.mean(axis=(0, 1)), ref.mean(axis=(0, 1)), rtol=5e-3, err_msg=name)
+    assert_means_agree(name, ours, ref)
 
 
 def test_block_errors_are_noise_sized(ours_and_reference):
     name, ours, ref = ours_and_reference
-    bo, br = blocks(ours, 16), blocks(ref, 16)
-    rel = np.abs(bo - br) / (br + 0.05)  # softened by 0.05, as the Cornell test
-    assert rel.mean() < 0.003, f"{name}: mean relative error of 16x16 blocks: {rel.mean():.4f}"
-    assert rel.max() < 0.012, f"{name}: worst 16x16 block: {rel.max():.4f}"
+    assert_blocks_agree(name, ours, ref, 0.003, 0.012)
 
 
 def test_the_ball_is_where_mitsuba_has_it(ours_and_reference):

@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 
 from service.scene import validate_scene
-from tests.image_blocks import blocks
+from tests.image_blocks import assert_blocks_agree, assert_means_agree, blocks
 from worker.render import render_frame
 
 SIZE, FOV, EYE, RADIUS = 64, 40.0, np.array([0.0, 0.6, 3.4]), 1.0
@@ -160,16 +160,13 @@ def ours_and_reference(request):
 
 def test_channel_means_agree(ours_and_reference):
     name, ours, ref = ours_and_reference
-    np.testing.assert_allclose(ours.mean(axis=(0, 1)), ref.mean(axis=(0, 1)), rtol=5e-3, err_msg=name)
+    assert_means_agree(name, ours, ref)
 
 
 def test_block_errors_are_noise_sized(ours_and_reference):
     name, ours, ref = ours_and_reference
-    bo, br = blocks(ours, 16), blocks(ref, 16)
-    rel = np.abs(bo - br) / (br + 0.05)
     # the bounds are 0.005 / 0.04; ours reach 0.0002 / 0.0007 at 256 spp
-    assert rel.mean() < 0.002, f"{name}: mean relative error of 16x16 blocks: {rel.mean():.4f}"
-    assert rel.max() < 0.01, f"{name}: worst 16x16 block: {rel.max():.4f}"
+    assert_blocks_agree(name, ours, ref, 0.002, 0.01)
 
 
 def test_the_ball_is_not_the_background(ours_and_reference):

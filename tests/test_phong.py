@@ -20,7 +20,7 @@ import kernels
 from service.scene import SceneError, validate_scene
 from service.scene.materials import Phong
 from tests.chi2 import SphericalDomain, chi2_test
-from tests.image_blocks import blocks
+from tests.image_blocks import assert_blocks_agree, blocks
 from tests.scenes import scene
 from tests.test_bsdf_sampling import KERNEL, BsdfProgram, _wo, evaluate, sample
 from tests.test_materials_numeric import ball_scene, reference_image
@@ -116,9 +116,7 @@ def test_render_against_numeric_reference():
     covered = 1.0 - reference_image(lambda m, mu_o, wi_z, woh, h_z: np.zeros(wi_z.shape + (3,)), PHONG)  # misses are 1
     ref = reference_image(brdf_phong, PHONG) + covered * np.array(PHONG["ambient"])
     np.testing.assert_allclose(ours.mean(axis=(0, 1)), ref.mean(axis=(0, 1)), rtol=5e-3)
-    bo, br = blocks(ours, 16), blocks(ref, 16)
-    rel = np.abs(bo - br) / (br + 0.05)
-    assert rel.mean() < 0.004 and rel.max() < 0.02, f"16x16 blocks: mean {rel.mean():.4f}, worst {rel.max():.4f}"
+    assert_blocks_agree("phong", ours, ref, 0.004, 0.02)
     # the ambient is really there: without it the centre is darker by exactly the ambient colour
     centre = slice(28, 36)
     assert np.all(
