@@ -17,7 +17,7 @@ integrator. This module places the rest:
 * shapes ``obj``/``ply`` (the file copied beside the scene), ``rectangle``
   (the same [−1, 1]² in z = 0 as clfarm's; a textured one becomes a two-triangle
   mesh with Mitsuba's (u, v) for its bitmap), ``cube`` (box [−1, 1]³),
-  ``sphere`` (center, radius), ``disk`` (a 64-triangle fan, warning), each
+  ``sphere`` (center, radius), ``disk`` (a 256-triangle fan of the disk's area, warning), each
   with ``to_world`` as a matrix step and ``flip_normals``; the shape's BSDF
   (a shape without one gets Mitsuba's default: one-sided diffuse 0.5, black on an emitter) and an
   ``area`` emitter as the shape's one-sided ``emission``.
@@ -45,7 +45,10 @@ from .mitsuba_xml import read_scene
 from .result import Bounds, FileEntry, ImportResult, Options, apply_options, ensure_light, framing_camera
 from .sources import Source, confine
 
-DISK_SEGMENTS = 64
+DISK_SEGMENTS = 256
+# The fan's corners lie on a circle this much wider than the disk, so that its area is the disk's
+# (pi r^2 = N/2 R^2 sin(2 pi / N)): an emitting disk keeps its power; its rim strays < 0.01 % of r.
+DISK_FAN_RADIUS = math.sqrt(2.0 * math.pi / (DISK_SEGMENTS * math.sin(2.0 * math.pi / DISK_SEGMENTS)))
 TOP_LEVEL = ("shape", "bsdf", "texture", "emitter", "sensor", "integrator", "medium")
 
 
@@ -158,10 +161,10 @@ class _MitsubaImport:
             self.bounds.add([c - r, c + r])
         elif t == "disk":
             a = np.linspace(0.0, 2.0 * math.pi, DISK_SEGMENTS, endpoint=False)
-            verts = [[0.0, 0.0, 0.0]] + [[math.cos(x), math.sin(x), 0.0] for x in a]
+            verts = [[0.0, 0.0, 0.0]] + [[DISK_FAN_RADIUS * math.cos(x), DISK_FAN_RADIUS * math.sin(x), 0.0] for x in a]
             tris = [[0, 1 + i, 1 + (i + 1) % DISK_SEGMENTS] for i in range(DISK_SEGMENTS)]
             out = {"type": "mesh", "vertices": verts, "indices": tris, "transform": [{"matrix": _rows(m)}]}
-            self.ctx.warn(obj, f"tessellated into a {DISK_SEGMENTS}-triangle fan")
+            self.ctx.warn(obj, f"tessellated into a {DISK_SEGMENTS}-triangle fan of the same area")
             self.bounds.add(_apply(m, verts))
         else:
             raise ImportRefused(f"{obj.label()}: the shape plugin '{t}' is not supported (obj, ply, rectangle, cube, sphere, disk)")
