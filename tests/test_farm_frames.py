@@ -272,3 +272,22 @@ def test_a_sequence_survives_an_api_restart_and_a_redis_restart(farm_factory, tm
         out = tmp_path / f"f{k}.exr"
         farm.client.fetch_frame(jid, k, out)
         assert_frame_is_the_still(out, scene, k)
+
+
+def test_a_moving_mesh_under_an_open_shutter_through_the_farm_equals_the_in_process_stills(shared_farm, tmp_path):
+    """Motion blur of a moving mesh on the farm: each frame's tiles (spread over the workers, each worker
+    building the frame's BVH over the shutter) make the in-process still of scene_at(k)."""
+    from test_motion_blur_mesh import box_moving
+
+    scene = box_moving(spp=2, tile=16)
+    c = shared_farm.client
+    res = c.submit(scene)
+    assert res["tiles"] == 3 * 4
+    job = shared_farm.wait_job(res["id"])
+    assert job["state"] == "done", job
+    for k in (1, 2, 3):
+        out = tmp_path / f"m{k}.exr"
+        c.fetch_frame(res["id"], k, out)
+        assert_frame_is_the_still(out, scene, k)
+    sharp = render_in_process(frame_document(box_moving(spp=2, tile=16, shutter=(0.0, 0.0)), 2))
+    assert not np.allclose(frame_rgba(tmp_path / "m2.exr"), sharp.rgba, atol=1e-3), "the shutter blurred the box"
