@@ -17,7 +17,17 @@ import time
 from collections.abc import Iterator
 
 import pytest
-from farm_fixtures import REPO, TESTS, TestFarm, assert_same_image, render_in_process, slow_spp, start_farm, tiny_scene
+from farm_fixtures import (  # noqa: F401
+    REPO,
+    TESTS,
+    TestFarm,
+    assert_same_image,
+    farm_factory,
+    render_in_process,
+    slow_spp,
+    start_farm,
+    tiny_scene,
+)
 
 from service.client import FarmClient
 
@@ -175,11 +185,13 @@ def test_cancel_reaches_a_rendering_worker_within_a_second_and_frees_it(lease2):
     assert farm.wait_job(nxt, timeout=30)["state"] == "done", "the freed worker takes other jobs"
 
 
-def test_sigterm_releases_the_current_tile_and_exits(lease2, slow_reference, tmp_path):
+def test_sigterm_releases_the_current_tile_and_exits(farm_factory, slow_reference, tmp_path):
     scene, reference = slow_reference
     # Only the release hands the tile on with its start not charged: an expiry of the lease would
     # leave attempts at 1 (then 2 once rendered again), so attempts 0, then 1, prove the release.
-    farm = lease2
+    # A long lease of its own: the blocked render renews nothing, so a short lease (the shared
+    # farms') can lapse before the signal on a loaded machine (seen in CI at a 2 s lease).
+    farm = farm_factory(workers=0, lease=30.0)
     # Its render cannot finish before the signal: one pass done, then it waits to be stopped.
     blocked = farm.add_worker(module="faulty_worker", FAULTY_TILES="", FAULTY_BLOCK_TILES="all", **FAULTY_ENV)
     first = farm.wait_workers(1)[0]["id"]
