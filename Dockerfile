@@ -1,5 +1,7 @@
 # One image for the API and the workers (docker-compose.yml picks the command).
 # PoCL, OpenImageIO and Redis's client all come as wheels; only the BVH helper needs a C compiler.
+# The wheel's PoCL, not Debian's: measured against it, Debian's is at most 15 % faster here and adds
+# clang/LLVM 15 to the image (docs/benchmarks.md, "PyPI's PoCL against Debian's").
 FROM python:3.11-slim AS build
 RUN apt-get update && apt-get install -y --no-install-recommends gcc libc6-dev && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
