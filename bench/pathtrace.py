@@ -88,6 +88,8 @@ Figures before parallelograms (this machine, shared): ours 2.5-2.9 Ms/CPU-s, Mit
 scalar_rgb 0.66-0.68, llvm_ad_rgb 1.70-1.76. With them, --spp 128: ours 4.0 Ms/CPU-s,
 6.4-7.3 Ms/s wall; 1.64-2.03x llvm_ad_rgb in wall samples/s and 2.09-2.27x per
 CPU-second; the spread is the machine's (other runs), not the renderer's.
+On 2026-12-17's machine (slower: llvm_ad_rgb 0.94-0.99 Ms/CPU-s), quiet, --spp 64 --rounds 3
+--skip-scalar: ours 1.25-1.51 Ms/CPU-s, ours / llvm_ad_rgb 1.35x, 1.28x, 1.52x per CPU-second.
 
 Mesh-heavy scenes (issue 13; Mitsuba's llvm_ad_rgb runs here with Debian's libLLVM 19,
 LLVM_CANDIDATES): ``python -m bench.meshes --kinds statue`` then ``--scene
