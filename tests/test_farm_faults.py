@@ -189,8 +189,10 @@ def test_sigterm_releases_the_current_tile_and_exits(farm_factory, slow_referenc
     scene, reference = slow_reference
     # Only the release hands the tile on with its start not charged: an expiry of the lease would
     # leave attempts at 1 (then 2 once rendered again), so attempts 0, then 1, prove the release.
-    # A long lease of its own: the blocked render renews nothing, so a short lease (the shared
-    # farms') can lapse before the signal on a loaded machine (seen in CI at a 2 s lease).
+    # A long lease of its own, so that only the release can hand the tile on: on the shared
+    # 2 s-lease farm a full-suite run on 2 loaded cores once saw attempts at 1 right after the
+    # SIGTERM (a lapse charged before the release landed; the lease thread renews every
+    # 0.5 s there, so its renewals must have been starved or late: not traced further).
     farm = farm_factory(workers=0, lease=30.0)
     # Its render cannot finish before the signal: one pass done, then it waits to be stopped.
     blocked = farm.add_worker(module="faulty_worker", FAULTY_TILES="", FAULTY_BLOCK_TILES="all", **FAULTY_ENV)
