@@ -21,7 +21,7 @@ from farm_fixtures import REPO, TESTS, assert_same_image, farm_factory, render_i
 from service.protocol.queue import Queue, connect
 
 FAULTY_ENV = {"PYTHONPATH": f"{TESTS}{os.pathsep}{REPO}"}
-LEASE = 1.0  # the farm tests' shortest lease (test_farm_faults, test_farm_control): outages of 2 s
+LEASE = 1.5  # outages of 3 s; a shorter lease leaves renewals little slack on 2 loaded cores
 TILE_SLEEP = 1.0
 
 
@@ -54,8 +54,8 @@ def job_when_answering(farm, job_id: str, timeout: float = 60.0) -> dict:
 
 
 def test_redis_frozen_and_killed_longer_than_the_lease_charges_no_attempt(farm_factory, tmp_path):
-    # 96 tiles of at least a second each: in an outage and the lease after it each worker finishes
-    # at most ~4 (its tile in hand, one a second after), so six outages take at most 72.
+    # 96 tiles of at least a second each: in an outage (2 leases) and the lease after it each of the
+    # three workers finishes at most ~5, so the job is still running after the sixth (at most ~80).
     scene = tiny_scene(width=128, height=192, tile=16, spp=4, seed=9)
     farm = farm_factory(workers=0, lease=LEASE)
     for _ in range(3):
