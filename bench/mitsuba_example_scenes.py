@@ -27,14 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.mitsuba_light_camera_references import environment_emitter, rgb
+
 
 class Unsupported(ValueError):
     pass
-
-
-def _rgb(v) -> dict:
-    v = [float(v)] * 3 if isinstance(v, (int, float)) else [float(c) for c in v]
-    return {"type": "rgb", "value": v}
 
 
 def _bitmap(t, base: Path, where: str, data: bool, square: bool = False) -> dict:
@@ -58,14 +55,14 @@ def _reflectance(r, base: Path, where: str) -> dict:
     import mitsuba as mi
 
     if isinstance(r, (int, float, list, tuple)):
-        return _rgb(r)
+        return rgb(r)
     if r.type == "checkerboard":
         nu, nv = r.checks
         su, sv = r.scale
         return {
             "type": "checkerboard",
-            "color0": _rgb(r.color0),
-            "color1": _rgb(r.color1),
+            "color0": rgb(r.color0),
+            "color1": rgb(r.color1),
             "to_uv": mi.ScalarTransform4f().scale([nu * su / 2.0, nv * sv / 2.0, 1.0]),
         }
     return _bitmap(r, base, where, data=False)
@@ -86,15 +83,15 @@ def bsdf(m, base: Path, where: str) -> dict:
     if t == "diffuse":
         b: dict = {"type": "diffuse", "reflectance": _reflectance(m.reflectance, base, f"{where}.reflectance")}
     elif t == "conductor":
-        b = {"type": "conductor", "eta": _rgb(m.eta), "k": _rgb(m.k), "specular_reflectance": _rgb(m.tint)}
+        b = {"type": "conductor", "eta": rgb(m.eta), "k": rgb(m.k), "specular_reflectance": rgb(m.tint)}
     elif t == "dielectric":
         b = {"type": "dielectric", "int_ior": float(m.ior), "ext_ior": 1.0}
     elif t == "rough_conductor":
         if m.base_color is not None:
             raise Unsupported(f"{where}.base_color: Mitsuba has no F82-tint conductor")
         eta, k = m.index()
-        b = {"type": "roughconductor", "distribution": "ggx", "eta": _rgb(eta), "k": _rgb(k), **_alphas(m, base, where)}
-        b["specular_reflectance"] = _rgb(m.specular_reflectance)
+        b = {"type": "roughconductor", "distribution": "ggx", "eta": rgb(eta), "k": rgb(k), **_alphas(m, base, where)}
+        b["specular_reflectance"] = rgb(m.specular_reflectance)
     elif t == "rough_dielectric":
         b = {"type": "roughdielectric", "distribution": "ggx", "int_ior": float(m.eta()), "ext_ior": 1.0, **_alphas(m, base, where)}
     elif t == "thin_dielectric":
@@ -108,14 +105,14 @@ def bsdf(m, base: Path, where: str) -> dict:
             "alpha": m.alphas()[0],
             "int_ior": float(m.eta()),
             "ext_ior": 1.0,
-            "diffuse_reflectance": _rgb(m.diffuse_reflectance),
-            "specular_reflectance": _rgb(m.specular_reflectance),
+            "diffuse_reflectance": rgb(m.diffuse_reflectance),
+            "specular_reflectance": rgb(m.specular_reflectance),
             "nonlinear": bool(m.nonlinear),
         }
     elif t == "gltf_pbr":
         if m.base_color_texture is not None or m.metallic_roughness_texture is not None:
             raise Unsupported(f"{where}: gltf_pbr textures do not convert")
-        b = {"type": "principled", "base_color": _rgb(m.base_color), "metallic": float(m.metallic), "roughness": float(m.roughness)}
+        b = {"type": "principled", "base_color": rgb(m.base_color), "metallic": float(m.metallic), "roughness": float(m.roughness)}
     else:
         raise Unsupported(f"{where}.type: {t!r} is not mapped")
     if getattr(m, "opacity", None) is not None:
@@ -174,15 +171,10 @@ def scene_to_mitsuba(d: dict, base: Path) -> dict:
         if s.emission is not None:
             if s.emission_texture is not None:
                 raise Unsupported(f"{where}.emission_texture: not mapped here")
-            shape["emitter"] = {"type": "area", "radiance": _rgb(s.emission)}
+            shape["emitter"] = {"type": "area", "radiance": rgb(s.emission)}
         out[f"shape{i}"] = shape
     for i, light in enumerate(sc.lights):
         if light.type != "environment":
             raise Unsupported(f"lights[{i}].type: {light.type!r} (environments convert)")
-        if light.has_image:
-            m4 = np.eye(4)
-            m4[:3, :3] = light.rotation_matrix()
-            out[f"light{i}"] = {"type": "envmap", "filename": str(base / light.file), "scale": light.scale, "to_world": T(m4.tolist())}
-        else:
-            out[f"light{i}"] = {"type": "constant", "radiance": _rgb(light.radiance)}
+        out[f"light{i}"] = environment_emitter(light, base)
     return out

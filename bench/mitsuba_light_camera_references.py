@@ -120,9 +120,20 @@ SCENES = {
 }
 
 
-def _rgb(v):
+def rgb(v) -> dict:
     v = [float(v)] * 3 if isinstance(v, (int, float)) else [float(c) for c in v]
     return {"type": "rgb", "value": v}
+
+
+def environment_emitter(light, base: Path) -> dict:
+    """Mitsuba's emitter of a clfarm environment light: an envmap (turned by its rotation) or a constant."""
+    import mitsuba as mi
+
+    if not light.has_image:
+        return {"type": "constant", "radiance": rgb(light.radiance)}
+    m4 = np.eye(4)
+    m4[:3, :3] = light.rotation_matrix()
+    return {"type": "envmap", "filename": str(base / light.file), "scale": light.scale, "to_world": mi.ScalarTransform4f(m4.tolist())}
 
 
 def to_mitsuba(d: dict, base: Path) -> dict:
@@ -150,7 +161,7 @@ def to_mitsuba(d: dict, base: Path) -> dict:
     out["sensor"] = sensor
     for i, s in enumerate(sc.shapes):
         m = sc.material_of(i)
-        bsdf = {"type": "diffuse", "reflectance": _rgb(m.reflectance)}
+        bsdf = {"type": "diffuse", "reflectance": rgb(m.reflectance)}
         if s.type == "sphere":
             c, r = s.world_center_radius()
             out[f"shape{i}"] = {"type": "sphere", "center": [float(x) for x in c], "radius": float(r), "bsdf": bsdf}
@@ -164,27 +175,23 @@ def to_mitsuba(d: dict, base: Path) -> dict:
             raise ValueError(f"shapes[{i}]: {s.type} is not mapped")
     for i, light in enumerate(sc.lights):
         if light.type == "point":
-            out[f"light{i}"] = {"type": "point", "position": list(light.position), "intensity": _rgb(light.intensity)}
+            out[f"light{i}"] = {"type": "point", "position": list(light.position), "intensity": rgb(light.intensity)}
         elif light.type == "spot":
             axis = light.axis()
             up = [0.0, 1.0, 0.0] if abs(axis[1]) < 0.9 else [1.0, 0.0, 0.0]
             out[f"light{i}"] = {
                 "type": "spot",
                 "to_world": T().look_at(origin=list(light.position), target=(np.asarray(light.position) + axis).tolist(), up=up),
-                "intensity": _rgb(light.intensity),
+                "intensity": rgb(light.intensity),
                 "cutoff_angle": light.cutoff_angle,
                 "beam_width": light.beam(),
             }
         elif light.type == "directional":
             if light.angular_radius > 0.0:
                 raise ValueError(f"lights[{i}]: Mitsuba's directional light has no angular radius")
-            out[f"light{i}"] = {"type": "directional", "direction": light.axis().tolist(), "irradiance": _rgb(light.irradiance)}
-        elif light.has_image:
-            m4 = np.eye(4)
-            m4[:3, :3] = light.rotation_matrix()
-            out[f"light{i}"] = {"type": "envmap", "filename": str(base / light.file), "scale": light.scale, "to_world": T(m4.tolist())}
+            out[f"light{i}"] = {"type": "directional", "direction": light.axis().tolist(), "irradiance": rgb(light.irradiance)}
         else:
-            out[f"light{i}"] = {"type": "constant", "radiance": _rgb(light.radiance)}
+            out[f"light{i}"] = environment_emitter(light, base)
     return out
 
 
