@@ -33,6 +33,7 @@ from service.scene.materials import (
     GltfPbr,
     Mirror,
     Phong,
+    Plastic,
     RoughConductor,
     RoughDielectric,
     RoughPlastic,
@@ -70,6 +71,7 @@ PRIM_FLAG_ELLIPSOID = scene_records.PRIM_FLAGS["PRIM_FLAG_ELLIPSOID"]
 PRIM_FLAG_VERTEX_COLOR = scene_records.PRIM_FLAGS["PRIM_FLAG_VERTEX_COLOR"]
 MAT_FLAG_TWO_SIDED = materials.FLAGS["MAT_FLAG_TWO_SIDED"]
 MAT_FLAG_F82 = materials.FLAGS["MAT_FLAG_F82"]
+MAT_FLAG_NONLINEAR = materials.FLAGS["MAT_FLAG_NONLINEAR"]
 MATERIAL_CODES = materials.MATERIAL_CODES
 MATERIAL_DTYPE = np.dtype(materials.MATERIAL.numpy_dtype())
 LIGHT_DTYPE = np.dtype(lights.LIGHT.numpy_dtype())
@@ -197,6 +199,8 @@ def material_record(m) -> np.ndarray:
     rec["type"] = MATERIAL_CODES[m.type]
     if isinstance(m, (RoughConductor, RoughDielectric, RoughPlastic, GltfPbr, ThinDielectric)):
         _microfacet_record(m, rec)
+    elif isinstance(m, Plastic):
+        _plastic_record(m, rec)
     elif isinstance(m, Diffuse):
         rec["flags"] = MAT_FLAG_TWO_SIDED if m.two_sided else 0
         rec["c0"] = _rgb_or_texture(m.reflectance)
@@ -248,17 +252,37 @@ def _microfacet_record(m, rec: np.ndarray) -> None:
     elif isinstance(m, RoughPlastic):
         eta = m.eta()
         fdr = diffuse_fresnel_reflectance(1.0 / eta)  # the coat seen from inside (Mitsuba's m_fdr_int)
-        rho = np.asarray(m.diffuse_reflectance, np.float64)
+        rho = np.asarray(_rgb_or_texture(m.diffuse_reflectance), np.float64)
         if not m.nonlinear:
             # the device sums rho / (1 - F_dr rho); Mitsuba's linear mode is rho / (1 - F_dr): the albedo
             # rho' with rho' / (1 - F_dr rho') = rho / (1 - F_dr) is rho / (1 - F_dr + F_dr rho)
+            # (a texture's texels: kernels/scene/scene_data.cl, plastic_texel_albedo, by the flag)
             rho = rho / (1.0 - fdr + fdr * rho)
+        rec["flags"] = MAT_FLAG_NONLINEAR if m.nonlinear else 0
         rec["p0"] = eta
         rec["c0"], rec["c1"] = tuple(rho), m.specular_reflectance
         rec["c2"] = (*m.alphas(), fdr)
     else:
         rec["p0"], rec["p1"] = m.metallic, m.roughness
         rec["c0"] = m.base_color
+
+
+def plastic_specular_weight(specular_reflectance, rho_mean: float) -> float:
+    """Mitsuba's specular_sampling_weight of a plastic: mean(ks) / (mean(rho) + mean(ks)), channel means
+    (a texture's: the mean of its texels); 0 where both are 0 (kernels/bsdfs/plastic.cl)."""
+    s = float(np.mean(specular_reflectance))
+    return s / (rho_mean + s) if rho_mean + s > 0.0 else 0.0
+
+
+def _plastic_record(m: Plastic, rec: np.ndarray) -> None:
+    """The smooth plastic's fields (kernels/layout/materials.py); one-sided. A textured
+    diffuse_reflectance's sampling weight is set once its texels are known (compile_scene)."""
+    eta = m.eta()
+    rho = _rgb_or_texture(m.diffuse_reflectance)
+    rec["flags"] = MAT_FLAG_NONLINEAR if m.nonlinear else 0
+    rec["p0"] = eta
+    rec["c0"], rec["c1"] = rho, m.specular_reflectance
+    rec["c2"] = (plastic_specular_weight(m.specular_reflectance, float(np.mean(rho))), diffuse_fresnel_reflectance(1.0 / eta), 0.0)
 
 
 # Lane tables (kernels/layout/lanes.py): the lights and materials of scenes with at
@@ -459,9 +483,13 @@ def compile_scene(
 
     def add_record(m, where: str) -> int:
         rec = material_record(m)
-        textures = m.textures() if hasattr(m, "textures") else {}
-        for field_name, texture in textures.items():  # at most one: reflectance or kd
-            rec[0, 3] = 1 + atlas.add(texture, assets, max_texture_texels, f"{where}.{field_name}")
+        inner, inner_where = (m.bsdf, f"{where}.bsdf") if isinstance(m, TwoSided) else (m, where)
+        textures = inner.textures() if hasattr(inner, "textures") else {}
+        for field_name, texture in textures.items():  # at most one: reflectance, kd or diffuse_reflectance
+            index = atlas.add(texture, assets, max_texture_texels, f"{inner_where}.{field_name}")
+            rec[0, 3] = 1 + index
+            if isinstance(inner, Plastic):  # c2.x: the sampling weight from the texture's mean (Mitsuba's)
+                rec[3, 0] = plastic_specular_weight(inner.specular_reflectance, atlas.mean(index))
         mrec = maps_record(m, atlas, assets, max_texture_texels, where)
         maps_of.append(-1 if mrec is None else len(maps))
         if mrec is not None:

@@ -93,6 +93,14 @@ class TextureAtlas:
         self._index[key] = len(self._rows) - 1
         return self._index[key]
 
+    def mean(self, index: int) -> float:
+        """The mean over the texels (level 0) and RGB channels of texture `index`: Mitsuba's
+        Texture::mean, which a plastic's lobe choice takes (a checkerboard: its two colours' mean)."""
+        rec = self._rows[index].reshape(-1).view(_TEXTURE)[0]
+        start, n = int(rec["offset"]), int(rec["width"]) * int(rec["height"])
+        texels = np.concatenate(self._chunks)[start : start + n, :3] if self._chunks else np.zeros((0, 3))
+        return float(texels.mean()) if n else 0.0
+
     @staticmethod
     def _source(texture: ImageTexture) -> tuple:
         return (texture.file or texture.asset, texture.format, texture.colorspace, texture.filter == "bilinear")

@@ -14,6 +14,9 @@
 //   m[1], m[2], m[3] = RGB parameters c0, c1, c2 (see each material's file; the
 //   microfacet types' parameters: kernels/layout/materials.py)
 //
+// plastic (plastic.cl) mixes a delta lobe (its coat's reflection: sampled only, flagged
+// delta) with a smooth one (its base: eval and pdf hold this lobe alone).
+//
 // The microfacet types (rough_conductor, rough_dielectric, rough_plastic,
 // gltf_pbr: their own files) use Smith's separable G1(wo) G1(wi), as Mitsuba 3
 // and the glTF specification do (microfacet.cl: ggx_G2_separable).
@@ -119,6 +122,7 @@ inline void bsdf_sample_merge(BsdfSample* s, const BsdfSample* t, li mask) {
 #include "bsdfs/rough_dielectric.cl"
 #include "bsdfs/thin_dielectric.cl"
 #include "bsdfs/rough_plastic.cl"
+#include "bsdfs/plastic.cl"
 #include "bsdfs/gltf_pbr.cl"
 #include "bsdfs/phong.cl"
 
@@ -140,6 +144,17 @@ inline RoughPlastic material_rough_plastic(const Material* m) {
     p.fdr_int = m->c2.z;
     p.ax = m->c2.x;
     p.ay = m->c2.y;
+    return p;
+}
+
+inline Plastic material_plastic(const Material* m) {
+    Plastic p;
+    p.rho = m->c0;
+    p.ks = m->c1;
+    p.eta = m->p0;
+    p.ws = m->c2.x;
+    p.fdr_int = m->c2.y;
+    p.nonlinear = (m->flags & MAT_FLAG_NONLINEAR) != 0;
     return p;
 }
 
@@ -171,6 +186,11 @@ inline lv3 bsdf_eval(const Material* m, lv3 wo, lv3 wi) {
         }
         is = m->type == MAT_PHONG;
         if (lany(is)) f = v3_sel(is, phong_eval(m, wo, wi), f);
+        is = m->type == MAT_PLASTIC;
+        if (lany(is)) {
+            Plastic p = material_plastic(m);
+            f = v3_sel(is, plastic_eval(&p, wo, wi), f);
+        }
     }
     return f;
 }
@@ -198,6 +218,11 @@ inline lf bsdf_pdf(const Material* m, lv3 wo, lv3 wi) {
         }
         is = m->type == MAT_PHONG;
         if (lany(is)) p = is ? phong_pdf(m, wo, wi) : p;
+        is = m->type == MAT_PLASTIC;
+        if (lany(is)) {
+            Plastic pl = material_plastic(m);
+            p = is ? plastic_pdf(&pl, wo, wi) : p;
+        }
     }
     return p;
 }
@@ -288,6 +313,14 @@ inline li bsdf_sample(const Material* m, lv3 wo, lf u_lobe, lv2 u, lf eta_rel, B
     if (lany(is)) {
         t = *s;
         li o = phong_sample(m, wo, u_lobe, u, &t);
+        bsdf_sample_merge(s, &t, is);
+        ok = is ? o : ok;
+    }
+    is = m->type == MAT_PLASTIC;
+    if (lany(is)) {
+        t = *s;
+        Plastic p = material_plastic(m);
+        li o = plastic_sample(&p, wo, u_lobe, u, &t);
         bsdf_sample_merge(s, &t, is);
         ok = is ? o : ok;
     }

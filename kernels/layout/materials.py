@@ -9,22 +9,30 @@ type code and flags (as floats), two scalar parameters, three RGB triples.
 Per type: p0 = exponent (blinn_phong) or ior (dielectric); p1 = texture index
 + 1 of the textured field (0: none); c0 = reflectance / kd / eta / tint, c1 =
 ks / k (0 elsewhere; a Blinn-Phong kd texture is clamped to 1 - c1), c2 =
-conductor tint. The microfacet types (codes >= MAT_ROUGH_CONDUCTOR: no
-textures yet, so their p1 is a parameter, not a texture index):
+conductor tint. The microfacet-era types (codes >= MAT_ROUGH_CONDUCTOR: their
+p1 is a parameter, not a texture index, but for the two plastics, whose p1 is
+the texture index + 1 of diffuse_reflectance: kernels/scene/scene_data.cl,
+material_apply_texture):
 
   rough_conductor   p0 = alpha_u, p1 = alpha_v; c0 = eta | F0, c1 = k | F82 tint
                     (flags MAT_FLAG_F82: the reflectance-colour mode), c2 = scale
   rough_dielectric  p0 = eta (interior / exterior); c0 = reflection tint,
                     c1 = transmission tint, c2 = (alpha_u, alpha_v, 0)
   thin_dielectric   p0 = eta; c0 = reflection tint, c1 = transmission tint
-  rough_plastic     p0 = eta; c0 = the albedo rho' the device's series
+  rough_plastic     p0 = eta; p1 = diffuse_reflectance's texture index + 1 (0: none);
+                    c0 = the albedo rho' the device's series
                     rho' / (1 - F_dr rho') takes (rho; in the linear mode
-                    rho / (1 - F_dr + F_dr rho), so that the sum is rho / (1 - F_dr)),
-                    c1 = the coat's specular reflectance,
+                    rho / (1 - F_dr + F_dr rho), so that the sum is rho / (1 - F_dr);
+                    a texel is mapped so on the device: flags MAT_FLAG_NONLINEAR
+                    says which mode), c1 = the coat's specular reflectance,
                     c2 = (alpha_u, alpha_v, F_dr of the coat from inside)
   gltf_pbr          p0 = metallic, p1 = roughness; c0 = base colour
   phong             p0 = exponent; c0 = kd, c1 = ks, c2 = ambient (the path
                     integrator adds beta * c2 where a path meets it: non-physical)
+  plastic           p0 = eta; p1 = diffuse_reflectance's texture index + 1 (0: none);
+                    c0 = rho (diffuse_reflectance), c1 = specular_reflectance,
+                    c2 = (the specular lobe's sampling weight w_s, F_dr of the coat
+                    from inside, 0); flags MAT_FLAG_NONLINEAR (kernels/bsdfs/plastic.cl)
 
 (The record has room in the triples' fourth words, but a Material with more
 fields costs the classic materials' packets registers: 2 % of the Cornell box.)
@@ -61,12 +69,14 @@ MATERIAL_CODES = {
     "rough_plastic": 8,
     "gltf_pbr": 9,
     "phong": 10,
+    "plastic": 11,
 }
 
 CODES = Constants({f"MAT_{t.upper()}": c for t, c in MATERIAL_CODES.items()}, "material type codes")
 FLAGS = Constants(
-    {"MAT_FLAG_TWO_SIDED": 1, "MAT_FLAG_F82": 2, "MAT_FLAG_MAPS": 4, "MAT_MAPS_SHIFT": 8},
-    "material flags; the maps record's index at MAT_MAPS_SHIFT (materials with MAT_FLAG_MAPS)",
+    {"MAT_FLAG_TWO_SIDED": 1, "MAT_FLAG_F82": 2, "MAT_FLAG_MAPS": 4, "MAT_FLAG_NONLINEAR": 8, "MAT_MAPS_SHIFT": 8},
+    "material flags (MAT_FLAG_NONLINEAR: plastic, rough_plastic); the maps record's index at MAT_MAPS_SHIFT "
+    "(materials with MAT_FLAG_MAPS)",
 )
 
 MATERIAL = Record(

@@ -211,19 +211,35 @@ inline lf cone_footprint(lf width, lv3 d, lv3 ng) {
     return width / (c > 0.01f ? c : LF(0.01f));
 }
 
+// A plastic's or rough plastic's albedo c0 from a texel rho of its diffuse_reflectance:
+// plastic takes rho itself (bsdfs/plastic.cl applies its `nonlinear` mode); rough_plastic's
+// c0 is the albedo its device series rho' / (1 - F_dr rho') sums (kernels/layout/materials.py),
+// in the linear mode rho / (1 - F_dr + F_dr rho), F_dr = c2.z: worker/scene_compile.py's
+// mapping of an RGB albedo, per texel.
+inline lv3 plastic_texel_albedo(const Material* m, lv3 rho) {
+    const li lin = (m->type == MAT_ROUGH_PLASTIC) & ((m->flags & MAT_FLAG_NONLINEAR) == 0);
+    const lf f = lin ? m->c2.z : LF(0.0f);
+    return v3(rho.x / (1.0f - f + f * rho.x), rho.y / (1.0f - f + f * rho.y), rho.z / (1.0f - f + f * rho.z));
+}
+
 // A material's textured reflectance at surface s, seen along d (unit) by a ray cone
 // `cone_width` wide there (0: the finest mip level): p1 holds the texture index + 1
-// (0: none); a Blinn-Phong kd texture is clamped to 1 - ks (c1; 0 for diffuse). Then the
+// (0: none; of the microfacet-era types only the plastics' p1 is one, plastic_texel_albedo);
+// a Blinn-Phong kd texture is clamped to 1 - ks (c1; 0 for diffuse). Then the
 // vertex colour multiplies the base colour c0 of diffuse, blinn_phong and gltf_pbr (glTF:
 // baseColorFactor x baseColorTexture x COLOR_0; the texture's factor, surface_maps.cl, also
 // multiplies c0, so the order does not matter). Plain packets pay two tests.
 inline void material_apply_texture(const SceneData* sd, Material* m, const Surface* s, lf cone_width, lv3 d) {
     const li tex = lf_to_li(m->p1) - 1;
-    const li has = (tex >= 0) & (m->type < MAT_ROUGH_CONDUCTOR);  // the microfacet types' p1 is a parameter
+    const li plastic = (m->type == MAT_PLASTIC) | (m->type == MAT_ROUGH_PLASTIC);
+    const li has = (tex >= 0) & ((m->type < MAT_ROUGH_CONDUCTOR) | plastic);  // the other microfacet types' p1 is a parameter
     if (lany(has)) {
         const lf footprint = cone_footprint(cone_width, d, s->ng);
         lv3 c = texture_eval(sd->texels, sd->tex_info, sd->tex_levels, has ? tex : LI(0), s->uv, footprint * s->uvd);
-        c = v3(lf_min(c.x, 1.0f - m->c1.x), lf_min(c.y, 1.0f - m->c1.y), lf_min(c.z, 1.0f - m->c1.z));
+        const lv3 clamped = v3(lf_min(c.x, 1.0f - m->c1.x), lf_min(c.y, 1.0f - m->c1.y), lf_min(c.z, 1.0f - m->c1.z));
+        // a plastic's texel is clamped to 1, as diffuse's: an albedo
+        if (lany(has & plastic)) c = v3_sel(plastic, plastic_texel_albedo(m, v3(lf_min(c.x, 1.0f), lf_min(c.y, 1.0f), lf_min(c.z, 1.0f))), clamped);
+        else c = clamped;
         m->c0 = v3_sel(has, c, m->c0);
     }
     const li colored = ((s->flags & PRIM_FLAG_VERTEX_COLOR) != 0) &

@@ -4,7 +4,9 @@ Light tracing connects light vertices to the camera through the pinhole's
 importance, and light subpaths start on lights of finite extent: so bdpt takes
 the perspective camera only, and no directional or environment light. The
 kernel's connections assume BSDFs that reflect only, or delta ones: the scene's
-material check refuses the rough dielectric (BDPT_REFUSED_MATERIALS) by field.
+material check refuses the rough dielectric and the smooth plastic (BDPT_REFUSED_MATERIALS) by field:
+bdpt marks a vertex delta by its material, where plastic is delta in one lobe and smooth
+in the other (pbrt's connectible-but-specular vertex, which this kernel does not keep).
 """
 
 from __future__ import annotations
@@ -13,8 +15,9 @@ from typing import TYPE_CHECKING
 
 from .lights import DirectionalLight, EnvironmentLight
 
-BDPT_REFUSED_MATERIALS = ("rough_dielectric",)
-"""Material types bdpt refuses: they transmit through a non-delta lobe (no reverse density there)."""
+BDPT_REFUSED_MATERIALS = ("rough_dielectric", "plastic")
+"""Material types bdpt refuses: rough_dielectric transmits through a non-delta lobe (no reverse density
+there); plastic mixes a delta lobe with a smooth one."""
 
 if TYPE_CHECKING:
     from .scene import Scene

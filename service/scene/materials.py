@@ -23,10 +23,13 @@
 * ``rough_dielectric`` GGX reflection and refraction (Walter et al. 2007).
 * ``thin_dielectric``  a smooth pane of negligible thickness (a window): reflects, or passes
                    straight through; both lobes are deltas.
+* ``plastic``      a Lambertian base under a smooth dielectric coat (Mitsuba 3's ``plastic``, exactly:
+                   kernels/bsdfs/plastic.cl): the coat's Fresnel reflection, a delta lobe, plus the base
+                   seen through the coat; sampled by lobe. bdpt, photon and volume refuse it.
 * ``rough_plastic``    a Lambertian base under a GGX-rough dielectric coat.
 * ``gltf_pbr``     glTF 2.0's metallic-roughness model (base colour, metallic, roughness,
                    F0 = 0.04 for the dielectric part).
-* ``two_sided``    a wrapper: its ``bsdf`` (rough_conductor, rough_plastic or gltf_pbr) shaded
+* ``two_sided``    a wrapper: its ``bsdf`` (rough_conductor, rough_plastic, plastic or gltf_pbr) shaded
                    on the back face as on the front.
 
 Roughness. The microfacet materials take a perceptual ``roughness`` r with GGX
@@ -43,7 +46,7 @@ roughdielectric and roughplastic do, so that the same scene renders the same
 image in both; gltf_pbr uses it too, as the glTF specification's formula does.
 (The height-correlated G2 of microfacet.cl is a little brighter at grazing angles.)
 
-One-sided. rough_conductor, rough_plastic and gltf_pbr are black from behind, as
+One-sided. rough_conductor, rough_plastic, plastic and gltf_pbr are black from behind, as
 Mitsuba's BSDFs are; wrap them in ``two_sided``. The dielectrics are two-sided by
 nature.
 
@@ -67,9 +70,10 @@ Data textures (roughness, metallic-roughness, normal maps, opacity) are linear:
 their ``colorspace: auto`` reads 8-bit images without the sRGB decoding a colour
 texture gets.
 
-``reflectance`` (diffuse) and ``kd`` (blinn_phong) may be a texture instead of an
-RGB triple (`service.scene.textures`); a Blinn-Phong ``kd`` texture is clamped to
-1 − ks per channel, so that the energy bound holds.
+``reflectance`` (diffuse), ``kd`` (blinn_phong) and ``diffuse_reflectance`` (plastic,
+rough_plastic) may be a texture instead of an RGB triple (`service.scene.textures`); a
+Blinn-Phong ``kd`` texture is clamped to 1 − ks per channel, so that the energy bound
+holds, the others to 1; a plastic's ``nonlinear`` series is taken per texel.
 
 ``two_sided`` (diffuse, blinn_phong): shade the back face as if it were the front
 (the default, as most users expect); false makes the back face black, as
@@ -374,7 +378,7 @@ class RoughPlastic(MicrofacetRoughness):
     type: Literal["rough_plastic"] = Field(
         default="rough_plastic", description="`rough_plastic`: a Lambertian base under a GGX-rough dielectric coat"
     )
-    diffuse_reflectance: Albedo = Field(default=(0.5, 0.5, 0.5), description="linear-RGB albedo of the base")
+    diffuse_reflectance: Reflectance = Field(default=(0.5, 0.5, 0.5), description="linear-RGB albedo of the base, or a texture")
     specular_reflectance: Albedo = Field(default=(1.0, 1.0, 1.0), description="linear-RGB factor on the coat's reflection")
     ior: float | None = Field(default=None, gt=1.0, le=10.0, description="the coat's index of refraction, exterior 1 (default 1.49)")
     int_ior: float | None = Field(default=None, ge=1.0, le=10.0, description="the coat's index (Mitsuba's int_ior), instead of `ior`")
@@ -392,9 +396,49 @@ class RoughPlastic(MicrofacetRoughness):
 
     def eta(self) -> float:
         """coat / exterior index (Mitsuba's default 1.49 / 1.000277 is 1.49 here: the exterior is vacuum)."""
-        if self.ior is None and self.int_ior is None:
-            return 1.49 / (1.0 if self.ext_ior is None else self.ext_ior)
-        return _ior_pair(self.ior, self.int_ior, self.ext_ior)
+        return _coat_eta(self.ior, self.int_ior, self.ext_ior)
+
+    def textures(self) -> dict[str, Texture]:
+        return {} if isinstance(self.diffuse_reflectance, tuple) else {"diffuse_reflectance": self.diffuse_reflectance}
+
+
+def _coat_eta(ior: float | None, int_ior: float | None, ext_ior: float | None) -> float:
+    """A plastic coat's index over the exterior's: the default coat is 1.49 (polypropylene, Mitsuba's)."""
+    if ior is None and int_ior is None:
+        return 1.49 / (1.0 if ext_ior is None else ext_ior)
+    return _ior_pair(ior, int_ior, ext_ior)
+
+
+class Plastic(SurfaceMaps):
+    type: Literal["plastic"] = Field(
+        default="plastic",
+        description="`plastic`: a Lambertian base under a smooth dielectric coat (Mitsuba 3's plastic): the coat's Fresnel "
+        "reflection (a delta lobe) plus the base seen through the coat; one-sided (wrap it in two_sided)",
+    )
+    diffuse_reflectance: Reflectance = Field(default=(0.5, 0.5, 0.5), description="linear-RGB albedo of the base, or a texture")
+    specular_reflectance: Albedo = Field(
+        default=(1.0, 1.0, 1.0), description="linear-RGB factor on the coat's reflection (1 for a physical coat)"
+    )
+    ior: float | None = Field(default=None, gt=1.0, le=10.0, description="the coat's index of refraction, exterior 1 (default 1.49)")
+    int_ior: float | None = Field(default=None, ge=1.0, le=10.0, description="the coat's index (Mitsuba's int_ior), instead of `ior`")
+    ext_ior: float | None = Field(default=None, ge=1.0, le=10.0, description="the exterior index (Mitsuba's ext_ior; default 1)")
+    nonlinear: bool = Field(
+        default=False,
+        description="true: the base-coat interreflections as the physical series rho / (1 - F_dr rho) (saturates colours; "
+        "per texel for a texture); false (Mitsuba's default): rho / (1 - F_dr), linear in the albedo",
+    )
+
+    @model_validator(mode="after")
+    def _eta(self) -> Plastic:
+        self.eta()
+        return self
+
+    def eta(self) -> float:
+        """coat / exterior index (Mitsuba's default 1.49 / 1.000277 is 1.49 here: the exterior is vacuum)."""
+        return _coat_eta(self.ior, self.int_ior, self.ext_ior)
+
+    def textures(self) -> dict[str, Texture]:
+        return {} if isinstance(self.diffuse_reflectance, tuple) else {"diffuse_reflectance": self.diffuse_reflectance}
 
 
 class GltfPbr(SurfaceMaps):
@@ -419,12 +463,12 @@ class GltfPbr(SurfaceMaps):
 
 class TwoSided(ContractModel):
     type: Literal["two_sided"] = Field(default="two_sided", description="`two_sided`: shades its `bsdf`'s back face as the front")
-    bsdf: Annotated[RoughConductor | RoughPlastic | GltfPbr, Field(discriminator="type")] = Field(
-        description="the one-sided material to wrap: rough_conductor, rough_plastic or gltf_pbr"
+    bsdf: Annotated[RoughConductor | RoughPlastic | Plastic | GltfPbr, Field(discriminator="type")] = Field(
+        description="the one-sided material to wrap: rough_conductor, rough_plastic, plastic or gltf_pbr"
     )
 
 
-NEW_TYPES = ("rough_conductor", "rough_dielectric", "thin_dielectric", "rough_plastic", "gltf_pbr", "two_sided", "phong")
+NEW_TYPES = ("rough_conductor", "rough_dielectric", "thin_dielectric", "rough_plastic", "plastic", "gltf_pbr", "two_sided", "phong")
 """The microfacet-era types (phase 2): the photon and volume integrators refuse them (scene.py)."""
 
 Material = Annotated[
@@ -438,6 +482,7 @@ Material = Annotated[
     | RoughDielectric
     | ThinDielectric
     | RoughPlastic
+    | Plastic
     | GltfPbr
     | TwoSided,
     Field(discriminator="type"),

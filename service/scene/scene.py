@@ -127,6 +127,12 @@ class Scene(ContractModel):
             for loc, m in where
             if m.type in refused
         ]
+        # a two_sided wrapper (refused whole where NEW_TYPES are) of a type bdpt refuses: named by its bsdf
+        out += [
+            ((f"{loc}.bsdf",), f"integrator.type {self.integrator.type}: {m.bsdf.type} is not supported (use integrator.type path)")
+            for loc, m in where
+            if m.type == "two_sided" and m.type not in refused and m.bsdf.type in refused
+        ]
         out += [
             (
                 (f"shapes[{i}].emission_texture",),
