@@ -252,6 +252,12 @@ def _record_scene():
                     "radius": 0.2,
                     "material": {"type": "phong", "ks": 0.3, "ambient": [0.1, 0.2, 0.3]},
                 },
+                {
+                    "type": "sphere",
+                    "center": [8, 0, 0],
+                    "radius": 0.2,
+                    "material": {"type": "plastic", "diffuse_reflectance": [0.6, 0.3, 0.2], "nonlinear": True},
+                },
             ],
             lights=[
                 {"type": "point", "position": [1, 1, 2], "intensity": 2.0},

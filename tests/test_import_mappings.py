@@ -88,6 +88,36 @@ def test_mitsuba_rough_bsdfs_map_field_for_field(tmp_path):
     validate_scene(r.scene)
 
 
+PLASTICS = """<bsdf type="plastic" id="smooth"><rgb name="diffuse_reflectance" value="0.1, 0.2, 0.3"/>
+<float name="int_ior" value="1.6"/><boolean name="nonlinear" value="true"/></bsdf>
+<bsdf type="plastic" id="tex"><texture type="checkerboard" name="diffuse_reflectance">
+<rgb name="color0" value="0.9, 0.1, 0.1"/><rgb name="color1" value="0.1, 0.1, 0.9"/></texture></bsdf>
+<bsdf type="roughplastic" id="roughtex"><string name="distribution" value="ggx"/><float name="alpha" value="0.2"/>
+<texture type="checkerboard" name="diffuse_reflectance"><rgb name="color0" value="0.8"/><rgb name="color1" value="0.2"/></texture></bsdf>
+<bsdf type="twosided" id="both"><bsdf type="plastic"/></bsdf>
+<bsdf type="roughplastic" id="flat"><string name="distribution" value="ggx"/><float name="alpha" value="0"/></bsdf>
+<emitter type="constant"/>"""
+
+
+def test_mitsuba_plastics_map_exactly(tmp_path):
+    """plastic is clfarm's plastic (no warning); a textured diffuse_reflectance stays a texture (no stand-in)."""
+    r = _xml(PLASTICS, tmp_path)
+    m = r.scene["materials"]
+    coat = {"specular_reflectance": [1.0, 1.0, 1.0], "ext_ior": 1.000277}
+    assert m["smooth"] == {"type": "plastic", "diffuse_reflectance": [0.1, 0.2, 0.3], "int_ior": 1.6, "nonlinear": True, **coat}
+    assert m["tex"]["type"] == "plastic" and m["tex"]["diffuse_reflectance"]["type"] == "checkerboard"
+    assert m["tex"]["diffuse_reflectance"]["color0"] == [0.9, 0.1, 0.1]
+    assert m["roughtex"]["type"] == "rough_plastic" and m["roughtex"]["alpha"] == 0.2
+    assert m["roughtex"]["diffuse_reflectance"]["type"] == "checkerboard"
+    assert m["both"] == {"type": "two_sided", "bsdf": {"type": "plastic", "diffuse_reflectance": [0.5] * 3, "int_ior": 1.49, **coat}}
+    assert m["flat"]["type"] == "plastic"  # alpha 0: the smooth plastic, with a warning
+    for ident in ("smooth", "tex", "both"):
+        assert not any(f'id="{ident}"' in w for w in r.warnings), r.warnings
+    assert not any("blinn_phong" in w for w in r.warnings)
+    assert any('id="flat"' in w and "rendered as the smooth plastic" in w for w in r.warnings)
+    validate_scene(r.scene)
+
+
 def test_mitsuba_default_distribution_and_smooth_alpha_warn(tmp_path):
     r = _xml('<bsdf type="roughconductor" id="a"><float name="alpha" value="0"/></bsdf><emitter type="constant"/>', tmp_path)
     assert r.scene["materials"]["a"] == {"type": "mirror", "reflectance": [1.0, 1.0, 1.0]}

@@ -102,11 +102,19 @@ def test_approximations_warn_and_name_the_element(tmp_path):
 <integrator type="volpath"/>"""
     r = _xml(body, tmp_path)
     w = "\n".join(r.warnings)
-    for needle in ("roughplastic", "bumpmap dropped", "plastic", "sunsky", "volpath"):
+    for needle in ("roughplastic", "bumpmap dropped", "sunsky", "volpath"):
         assert needle in w
     assert "s.xml line 2" in w  # the roughplastic's line (its beckmann distribution)
     assert r.scene["materials"]["p"]["type"] == "rough_plastic"
-    assert r.scene["materials"]["t"]["alpha"] == 1e-4 and "smooth coat" in w
+    # the smooth plastic is exact: clfarm's plastic, no warning
+    assert r.scene["materials"]["t"] == {
+        "type": "plastic",
+        "diffuse_reflectance": [0.5] * 3,
+        "specular_reflectance": [1.0] * 3,
+        "int_ior": 1.49,
+        "ext_ior": 1.000277,
+    }
+    assert 'id="t"' not in w
     (sun,) = r.scene["lights"]
     assert sun == {"type": "directional", "direction": [-0.0, -1.0, -0.0], "irradiance": [1.0, 1.0, 1.0], "angular_radius": 0.2667}
     validate_scene(r.scene)

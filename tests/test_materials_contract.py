@@ -80,6 +80,7 @@ def test_bad_materials_are_refused_naming_the_field(material, message):
         {"type": "rough_dielectric"},
         {"type": "thin_dielectric"},
         {"type": "rough_plastic"},
+        {"type": "plastic"},
         {"type": "gltf_pbr"},
         {"type": "two_sided", "bsdf": {"type": "gltf_pbr"}},
     ],
@@ -90,6 +91,15 @@ def test_photon_and_volume_integrators_refuse_the_new_materials(integrator, mate
     want = f"integrator.type {kind}: {material['type']} is not supported (use integrator.type path)"
     assert f"materials.m: {want}" in errors_of(with_material(material, integrator, named=True))
     assert f"shapes[0].material: {want}" in errors_of(with_material(material, integrator))
+
+
+def test_bdpt_refuses_the_smooth_plastic_by_field_wrapped_or_not():
+    """plastic's delta coat beside its smooth base: bdpt marks vertices delta by material (bdpt_support)."""
+    bdpt = {"type": "bdpt"}
+    want = "integrator.type bdpt: plastic is not supported (use integrator.type path)"
+    assert f"materials.m: {want}" in errors_of(with_material({"type": "plastic"}, bdpt, named=True))
+    assert f"shapes[0].material.bsdf: {want}" in errors_of(with_material({"type": "two_sided", "bsdf": {"type": "plastic"}}, bdpt))
+    validate_scene(with_material({"type": "rough_plastic", "diffuse_reflectance": {"type": "checkerboard"}}, bdpt))
 
 
 def test_the_path_tracer_takes_them_and_the_others_keep_the_classic_ones():

@@ -5,8 +5,9 @@ Exact: ``diffuse`` (one-sided, as Mitsuba's: ``two_sided: false``; inside
 presets from `service.scene.conductor_presets`, ``specular_reflectance``; no
 material: F = 1), ``dielectric``, ``roughdielectric`` and ``thindielectric``
 (int_ior / ext_ior, names like ``bk7`` and ``air`` from Mitsuba's table),
-``roughplastic`` (→ ``rough_plastic``), ``twosided`` (the flag, or the
-``two_sided`` wrapper of rough_conductor / rough_plastic), textures ``bitmap``
+``plastic`` (→ ``plastic``, a textured diffuse_reflectance too), ``twosided``
+(the flag, or the ``two_sided`` wrapper of rough_conductor / rough_plastic /
+plastic), textures ``bitmap``
 (``wrap_mode`` → ``wrap``; to_uv's scale and translation → ``scale``, ``offset``)
 and ``checkerboard`` (Mitsuba's checkerboard is 2×2 checks of the unit square),
 the filters ``box``, ``tent``, ``gaussian`` (radius 4σ), ``mitchell``,
@@ -17,9 +18,9 @@ Maps (`mitsuba_maps`): a textured ``alpha`` → ``roughness_texture`` of √α,
 
 Approximated, with a warning naming the element: a rough plugin's Beckmann
 distribution (Mitsuba's default) as GGX of the same alpha; anisotropic alphas
-(clfarm's tangent follows the normal); ``plastic`` (a rough_plastic of alpha
-1e-4); a textured diffuse_reflectance of a plastic (Blinn-Phong: rough_plastic's
-base takes no texture); ``bumpmap`` (dropped); ``mask``'s partial opacities (cut
+(clfarm's tangent follows the normal); ``roughplastic`` (→ ``rough_plastic``, a
+textured diffuse_reflectance too: its base lit through the smooth coat's Fresnel
+transmittance; alpha below 1e-4: the smooth ``plastic``); ``bumpmap`` (dropped); ``mask``'s partial opacities (cut
 at 0.5); ``lanczos`` (Mitchell); sampled and blackbody spectra (converted once
 to RGB by `service.scene.spectra`).
 Emitters, sensors and shapes: `service.importers.mitsuba`. Anything else is
@@ -300,38 +301,32 @@ def _thin_dielectric(obj: Obj, ctx: Context) -> dict:
     }
 
 
-def _textured_plastic(obj: Obj, kd: dict, alpha: float, ctx: Context) -> dict:
-    """A plastic with a textured diffuse_reflectance: rough_plastic takes no texture, so the old Blinn-Phong stand-in."""
-    eta = ior(obj, "int_ior", "polypropylene") / ior(obj, "ext_ior", "air")
-    f0 = ((eta - 1.0) / (eta + 1.0)) ** 2
-    exponent = float(min(max(2.0 / max(alpha * alpha, 1e-6) - 2.0, 1.0), 1.0e5))
-    ctx.warn(
-        obj,
-        f"textured diffuse_reflectance: approximated by blinn_phong (ks {f0:.4g}, exponent {exponent:.4g}; rough_plastic takes no texture)",
-    )
-    return {"type": "blinn_phong", "kd": kd, "ks": [f0] * 3, "exponent": exponent, "two_sided": False}
-
-
-def _plastic(obj: Obj, ctx: Context, smooth: bool) -> dict:
-    kd = reflectance(obj, "diffuse_reflectance", 0.5, ctx)
-    rough: dict = {"alpha": ALPHA_MIN}
-    if smooth:
-        ctx.warn(obj, f"the smooth coat rendered as a GGX coat of alpha {ALPHA_MIN:g} (clfarm's plastic is rough_plastic only)")
-    else:
-        given = _roughness(obj, ctx)
-        if given is None:
-            ctx.warn(obj, f"alpha below 1e-4 raised to {ALPHA_MIN:g}")
-        else:
-            rough = given
-    if isinstance(kd, dict):
-        if "roughness_texture" in rough:
-            ctx.warn(obj, "a textured alpha beside a textured diffuse_reflectance: the blinn_phong stand-in takes alpha 0.1")
-        return _textured_plastic(obj, kd, float(rough.get("alpha", rough.get("alpha_u", 0.1))), ctx)
-    out = {"type": "rough_plastic", **rough, "diffuse_reflectance": kd, "specular_reflectance": _tint(obj, "specular_reflectance", ctx)}
+def _plastic(obj: Obj, ctx: Context) -> dict:
+    """Mitsuba's smooth plastic: clfarm's plastic, term for term (its diffuse_reflectance an RGB or a texture)."""
+    out = {
+        "type": "plastic",
+        "diffuse_reflectance": reflectance(obj, "diffuse_reflectance", 0.5, ctx),
+        "specular_reflectance": _tint(obj, "specular_reflectance", ctx),
+    }
     out.update(_iors(obj, "polypropylene", "air"))
     if obj.get("nonlinear", False, ("boolean",)):
         out["nonlinear"] = True
     return out
+
+
+def _rough_plastic(obj: Obj, ctx: Context) -> dict:
+    # kernels/bsdfs/rough_plastic.cl: measured 0.5-1.7 % brighter than Mitsuba 3.9.1 at alpha 0.1
+    # (tests/data/import/mitsuba/approximated.xml), the more the brighter the base
+    ctx.warn(
+        obj,
+        "the diffuse base is lit through the smooth coat's Fresnel transmittance, where Mitsuba integrates "
+        "the rough coat's (a little brighter in clfarm)",
+    )
+    rough = _roughness(obj, ctx)
+    if rough is None:
+        ctx.warn(obj, "alpha below 1e-4: rendered as the smooth plastic")
+        return _plastic(obj, ctx)
+    return {**_plastic(obj, ctx), "type": "rough_plastic", **rough}
 
 
 def _nested(obj: Obj) -> Obj:
@@ -341,7 +336,7 @@ def _nested(obj: Obj) -> Obj:
     return inner[0]
 
 
-WRAPPABLE = ("rough_conductor", "rough_plastic", "gltf_pbr")  # clfarm's two_sided wraps these; diffuse/blinn_phong have a flag
+WRAPPABLE = ("rough_conductor", "rough_plastic", "plastic", "gltf_pbr")  # clfarm's two_sided wraps these; diffuse/blinn_phong have a flag
 
 
 def _two_sided(obj: Obj, ctx: Context) -> dict:
@@ -377,16 +372,10 @@ def bsdf(obj: Obj, ctx: Context) -> dict:
         return _rough_dielectric(obj, ctx)
     if t == "thindielectric":
         return _thin_dielectric(obj, ctx)
-    if t in ("plastic", "roughplastic"):
-        if t == "roughplastic":
-            # kernels/bsdfs/rough_plastic.cl: measured 0.5-1.7 % brighter than Mitsuba 3.9.1 at alpha 0.1
-            # (tests/data/import/mitsuba/approximated.xml), the more the brighter the base
-            ctx.warn(
-                obj,
-                "the diffuse base is lit through the smooth coat's Fresnel transmittance, where Mitsuba integrates "
-                "the rough coat's (a little brighter in clfarm)",
-            )
-        return _plastic(obj, ctx, smooth=t == "plastic")
+    if t == "plastic":
+        return _plastic(obj, ctx)
+    if t == "roughplastic":
+        return _rough_plastic(obj, ctx)
     if t == "normalmap":
         return mitsuba_maps.normal_map(obj, bsdf(_nested(obj), ctx), ctx, texture)
     if t == "mask":
