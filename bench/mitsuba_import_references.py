@@ -289,6 +289,46 @@ APPROXIMATED = """<scene version="3.0.0">
 </scene>
 """
 
+# The smooth plastic (clfarm's plastic, exact): Mitsuba's default (linear), nonlinear with another index and a tinted
+# coat, and a textured diffuse_reflectance (nonlinear: the series per texel), a bitmap and a twosided checkerboard,
+# each on a rectangle (a checkerboard on an OBJ lies turned: its v is not turned as a bitmap's is); an area light whose reflection the delta coat shows, a point light (next-event estimation of a delta light on
+# the diffuse lobe) and a constant environment.
+PLASTIC = """<scene version="3.0.0">
+    <integrator type="path"><integer name="max_depth" value="8"/></integrator>
+    <sensor type="perspective">
+        <float name="fov" value="40"/>
+        <transform name="to_world"><lookat origin="0, 1.6, 4.5" target="0, 0.5, 0" up="0, 1, 0"/></transform>
+        <sampler type="independent"><integer name="sample_count" value="64"/></sampler>
+        <film type="hdrfilm"><integer name="width" value="64"/><integer name="height" value="48"/>
+            <rfilter type="box"/></film>
+    </sensor>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="4"/><rotate x="1" angle="-90"/></transform>
+        <bsdf type="diffuse"><rgb name="reflectance" value="0.6, 0.6, 0.55"/></bsdf>
+    </shape>
+    <shape type="sphere"><point name="center" x="-1.2" y="0.5" z="0.2"/><float name="radius" value="0.5"/>
+        <bsdf type="plastic"><rgb name="diffuse_reflectance" value="0.7, 0.2, 0.1"/></bsdf></shape>
+    <shape type="sphere"><point name="center" x="0" y="0.5" z="0.5"/><float name="radius" value="0.5"/>
+        <bsdf type="plastic"><rgb name="diffuse_reflectance" value="0.1, 0.4, 0.8"/><float name="int_ior" value="1.7"/>
+            <rgb name="specular_reflectance" value="0.9, 0.8, 0.6"/><boolean name="nonlinear" value="true"/></bsdf></shape>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="0.6"/><translate x="1.2" y="0.7" z="-0.4"/></transform>
+        <bsdf type="plastic"><texture type="bitmap" name="diffuse_reflectance"><string name="filename" value="textures/corners.png"/>
+            <string name="filter_type" value="nearest"/></texture><boolean name="nonlinear" value="true"/></bsdf></shape>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="0.45"/><rotate y="1" angle="-30"/><translate x="-0.3" y="1.4" z="-1"/></transform>
+        <bsdf type="twosided"><bsdf type="plastic"><texture type="checkerboard" name="diffuse_reflectance">
+            <rgb name="color0" value="0.9, 0.8, 0.1"/><rgb name="color1" value="0.1, 0.2, 0.3"/>
+            <transform name="to_uv"><scale x="4" y="4"/></transform></texture></bsdf></bsdf></shape>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="0.8"/><rotate x="1" angle="90"/><translate y="3"/></transform>
+        <emitter type="area"><rgb name="radiance" value="8, 7.6, 7.2"/></emitter>
+    </shape>
+    <emitter type="point"><point name="position" x="2" y="2" z="3"/><rgb name="intensity" value="6, 6, 6"/></emitter>
+    <emitter type="constant"><rgb name="radiance" value="0.15"/></emitter>
+</scene>
+"""
+
 # Rough glass lit by delta emitters only (a point light behind it, a spot and a sun) in front of a wall: what
 # reaches the camera through the glass is next-event estimation on the glass's far side (clfarm's nee_sample
 # through a rough dielectric), which BSDF sampling alone can never find. No floor: the caustics a floor would
@@ -439,6 +479,7 @@ def write_scenes() -> None:
     (FOLDER / "wrap.xml").write_text(wrap_xml())
     (FOLDER / "normalmap.xml").write_text(NORMALMAP)
     (FOLDER / "approximated.xml").write_text(APPROXIMATED)
+    (FOLDER / "plastic.xml").write_text(PLASTIC)
     (FOLDER / "rough_glass.xml").write_text(ROUGH_GLASS)
     (FOLDER / "textured.xml").write_text(TEXTURED)
     (FOLDER / "metals.xml").write_text(METALS)

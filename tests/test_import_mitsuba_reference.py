@@ -7,8 +7,10 @@ glass, textured, wrap, normalmap), thinlens (rough), orthographic (ortho_envmap)
 tent, gaussian, mitchell (rough), catmullrom (ortho_envmap); shapes rectangle, cube, sphere,
 obj, ply; BSDFs diffuse one- and two-sided, conductor (presets, eta/k, the default mirror),
 roughconductor, roughplastic, roughdielectric, thindielectric (rough), dielectric (glass),
+plastic (plastic: Mitsuba's default and nonlinear, a tinted coat, a bitmap and a twosided
+checkerboard diffuse_reflectance; its reference at 4096 spp),
 roughdielectric under point, spot and directional emitters (rough_glass),
-normalmap (normalmap: approximated, its warning expected); the approximated plastic,
+normalmap (normalmap: approximated, its warning expected); the approximated
 roughplastic and disk and the roughdielectric (approximated: bounds of their own, under an area
 light and an environment, see below); textures bitmap (textured; wrap:
 repeat / mirror / clamp under a to_uv scale and translation, nearest and bilinear) and
@@ -45,7 +47,8 @@ SCENES = {
     "ortho_envmap": (128, []),
     "wrap": (64, []),
     "normalmap": (128, ["the tangent frame"]),
-    "approximated": (256, ["smooth coat rendered as a GGX coat", "smooth coat's Fresnel transmittance", "256-triangle fan"]),
+    "plastic": (384, []),
+    "approximated": (256, ["smooth coat's Fresnel transmittance", "256-triangle fan"]),
 }
 # The approximated scene's bounds: what its approximations measured against Mitsuba (docs/import.md:
 # means 1.008 / 1.011 / 1.017, the rough plastic's diffuse base), with the noise of 256 spp on top.

@@ -461,7 +461,7 @@ def _bitmap_textured(material, materials: dict) -> bool:
     return any(isinstance(m.get(k), dict) and m[k].get("type") == "image" for k in IMAGE_FIELDS)
 
 
-IMAGE_FIELDS = ("reflectance", "kd", "normal_map", "opacity", "roughness_texture")
+IMAGE_FIELDS = ("reflectance", "kd", "diffuse_reflectance", "normal_map", "opacity", "roughness_texture")
 
 
 def _surface_of(material, materials: dict) -> dict:
