@@ -3,7 +3,8 @@
 ``python -m bench.mitsuba_import_references`` writes, for every scene in
 tests/data/import/mitsuba/*.xml, Mitsuba 3.9.1's render (variant scalar_rgb,
 the scene's own film, ``--spp`` samples, 1024 by default; ``rough`` was made with
-``--only rough --spp 4096``, its glossy highlights being the noisiest) as ``NAME.exr`` beside it;
+``--only rough --spp 4096``, its glossy highlights being the noisiest, ``plastic`` with
+``--only plastic --spp 4096``) as ``NAME.exr`` beside it;
 tests/test_import_mitsuba_reference.py imports each XML, renders it with clfarm and
 compares. ``cornell_box.xml`` is ``mi.cornell_box()`` written out as XML by
 `dict_to_xml` (Mitsuba 3.9.1 has no XML writer of its own), at 64×64; the
@@ -291,8 +292,9 @@ APPROXIMATED = """<scene version="3.0.0">
 
 # The smooth plastic (clfarm's plastic, exact): Mitsuba's default (linear), nonlinear with another index and a tinted
 # coat, and a textured diffuse_reflectance (nonlinear: the series per texel), a bitmap and a twosided checkerboard,
-# each on a rectangle (a checkerboard on an OBJ lies turned: its v is not turned as a bitmap's is); an area light whose reflection the delta coat shows, a point light (next-event estimation of a delta light on
-# the diffuse lobe) and a constant environment.
+# each on a rectangle (a checkerboard on an OBJ lies turned: its v is not turned as a bitmap's is); an area light
+# whose reflection the delta coat shows, a point light (next-event estimation of a delta light on the diffuse lobe)
+# and a constant environment.
 PLASTIC = """<scene version="3.0.0">
     <integrator type="path"><integer name="max_depth" value="8"/></integrator>
     <sensor type="perspective">

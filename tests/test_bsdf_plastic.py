@@ -180,7 +180,8 @@ def test_specular_sample_is_the_exact_mirror_direction(prog, theta):
     ps = F * ws / (F * ws + (1 - F) * (1 - ws))
     np.testing.assert_allclose(pdf[spec], ps, rtol=1e-4)
     np.testing.assert_allclose(spec.mean(), ps, atol=4 * np.sqrt(ps * (1 - ps) / len(kind)))
-    np.testing.assert_allclose(weight[spec], np.broadcast_to(specular_f64(m, np.cos(np.radians(theta))) / ps, weight[spec].shape), rtol=1e-4)
+    want = specular_f64(m, np.cos(np.radians(theta))) / ps
+    np.testing.assert_allclose(weight[spec], np.broadcast_to(want, weight[spec].shape), rtol=1e-4)
 
 
 @pytest.mark.parametrize("name,m,theta", [("linear-t30", CASES[0][1], 30.0), ("tinted-t70", CASES[2][1], 70.0)])
@@ -254,3 +255,41 @@ def test_a_textured_albedo_renders_as_the_same_rgb(name, material):
     b, _ = render_frame(_plane({**material, "diffuse_reflectance": tex}, spp=4, max_depth=2))
     np.testing.assert_allclose(b.rgba, a.rgba, rtol=2e-5, atol=1e-6)
     assert a.rgba[..., 0].mean() > a.rgba[..., 2].mean() + 0.05  # the colour is there
+
+
+@pytest.mark.parametrize("name,m", [CASES[1], CASES[2]], ids=["nonlinear", "ior1.9-tinted"])
+def test_mitsubas_plastic_direction_by_direction(prog, name, m):
+    """eval, pdf and the specular sample against Mitsuba 3's own plugin (skipped without mitsuba)."""
+    mi = pytest.importorskip("mitsuba")
+    mi.set_variant("scalar_rgb")
+    bsdf = mi.load_dict(
+        {
+            "type": "plastic",
+            "int_ior": m.eta(),
+            "ext_ior": 1.0,
+            "nonlinear": m.nonlinear,
+            "diffuse_reflectance": {"type": "rgb", "value": list(m.diffuse_reflectance)},
+            "specular_reflectance": {"type": "rgb", "value": list(m.specular_reflectance)},
+        }
+    )
+    ctx = mi.BSDFContext()
+    rng = np.random.default_rng(5)
+    wos, wis = rng.normal(size=(24, 3)), rng.normal(size=(24, 3))
+    wos[:, 2], wis[:, 2] = np.abs(wos[:, 2]) + 0.05, np.abs(wis[:, 2]) + 0.05
+    wos /= np.linalg.norm(wos, axis=1, keepdims=True)
+    wis /= np.linalg.norm(wis, axis=1, keepdims=True)
+    for wo, wi in zip(wos, wis, strict=True):
+        si = mi.SurfaceInteraction3f()
+        si.wi, si.n, si.sh_frame = mi.Vector3f(*wo), mi.Vector3f(0, 0, 1), mi.Frame3f(mi.Vector3f(0, 0, 1))
+        wo4 = np.array([*wo, 0.0], np.float32)
+        f, pdf = prog.eval(m, wo4, wi[None])
+        # Mitsuba's F_dr is a fitted polynomial (~0.1 % off the integral ours is); the pdf has none
+        np.testing.assert_allclose(f[0], np.array(bsdf.eval(ctx, si, mi.Vector3f(*wi))), rtol=3e-3, err_msg=f"wo={wo} wi={wi}")
+        np.testing.assert_allclose(pdf[0], float(bsdf.pdf(ctx, si, mi.Vector3f(*wi))), rtol=1e-4)
+        bs, value = bsdf.sample(ctx, si, 0.0, mi.Point2f(0.5, 0.5))  # sample1 = 0: the specular lobe
+        wi_s, pdf_s, weight_s, kind = prog.sample(m, wo4, n=512)
+        spec = kind == 1
+        assert spec.any()
+        np.testing.assert_allclose(wi_s[spec][0], np.array(bs.wo), atol=1e-6)
+        np.testing.assert_allclose(pdf_s[spec][0], float(bs.pdf), rtol=1e-4)
+        np.testing.assert_allclose(weight_s[spec][0], np.array(value), rtol=1e-4)
