@@ -7,7 +7,8 @@ depth and Russian roulette, and each material as Mitsuba's nearest plugin):
 * diffuse (constant or checkerboard reflectance; ``two_sided`` as ``twosided``),
   conductor, dielectric, rough_conductor (its index; α, α_u / α_v; a
   ``roughness_texture`` as a bitmap α = r²), rough_dielectric, thin_dielectric,
-  rough_plastic (``roughplastic``), a ``normal_map`` as ``normalmap``, two_sided as
+  rough_plastic (``roughplastic``), plastic (``plastic``; the plastics' diffuse_reflectance
+  as diffuse's reflectance), a ``normal_map`` as ``normalmap``, two_sided as
   ``twosided``; gltf_pbr as ``principled`` (base colour, metallic, roughness: not the same
   model, tests/test_materials_numeric.py says how ours is checked);
 * spheres, rectangles (their world matrix as ``to_world``), emission as an ``area`` emitter;
@@ -105,7 +106,16 @@ def bsdf(m, base: Path, where: str) -> dict:
             "alpha": m.alphas()[0],
             "int_ior": float(m.eta()),
             "ext_ior": 1.0,
-            "diffuse_reflectance": rgb(m.diffuse_reflectance),
+            "diffuse_reflectance": _reflectance(m.diffuse_reflectance, base, f"{where}.diffuse_reflectance"),
+            "specular_reflectance": rgb(m.specular_reflectance),
+            "nonlinear": bool(m.nonlinear),
+        }
+    elif t == "plastic":
+        b = {
+            "type": "plastic",
+            "int_ior": float(m.eta()),
+            "ext_ior": 1.0,
+            "diffuse_reflectance": _reflectance(m.diffuse_reflectance, base, f"{where}.diffuse_reflectance"),
             "specular_reflectance": rgb(m.specular_reflectance),
             "nonlinear": bool(m.nonlinear),
         }

@@ -28,6 +28,8 @@ NEW = [
     {"type": "diffuse", "reflectance": [0.2, 0.7, 0.3]},
     {"type": "dielectric", "ior": 1.33},
 ]
+# the smooth plastic's delta + smooth lobes, with a textured albedo (its nonlinear series per texel), mid-frame
+NEW.insert(4, {"type": "plastic", "diffuse_reflectance": {"type": "checkerboard", "color0": [0.9, 0.3, 0.1]}, "nonlinear": True})
 
 
 def microfacet_scene():
