@@ -3262,6 +3262,7 @@ components:
                 gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
                 phong: '#/components/schemas/Phong'
+                plastic: '#/components/schemas/Plastic'
                 rough_conductor: '#/components/schemas/RoughConductor'
                 rough_dielectric: '#/components/schemas/RoughDielectric'
                 rough_plastic: '#/components/schemas/RoughPlastic'
@@ -3279,6 +3280,7 @@ components:
             - $ref: '#/components/schemas/RoughDielectric'
             - $ref: '#/components/schemas/ThinDielectric'
             - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/Plastic'
             - $ref: '#/components/schemas/GltfPbr'
             - $ref: '#/components/schemas/TwoSided'
           title: Material
@@ -3511,6 +3513,7 @@ components:
                 gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
                 phong: '#/components/schemas/Phong'
+                plastic: '#/components/schemas/Plastic'
                 rough_conductor: '#/components/schemas/RoughConductor'
                 rough_dielectric: '#/components/schemas/RoughDielectric'
                 rough_plastic: '#/components/schemas/RoughPlastic'
@@ -3528,6 +3531,7 @@ components:
             - $ref: '#/components/schemas/RoughDielectric'
             - $ref: '#/components/schemas/ThinDielectric'
             - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/Plastic'
             - $ref: '#/components/schemas/GltfPbr'
             - $ref: '#/components/schemas/TwoSided'
           title: Material
@@ -3890,6 +3894,7 @@ components:
                 gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
                 phong: '#/components/schemas/Phong'
+                plastic: '#/components/schemas/Plastic'
                 rough_conductor: '#/components/schemas/RoughConductor'
                 rough_dielectric: '#/components/schemas/RoughDielectric'
                 rough_plastic: '#/components/schemas/RoughPlastic'
@@ -3907,6 +3912,7 @@ components:
             - $ref: '#/components/schemas/RoughDielectric'
             - $ref: '#/components/schemas/ThinDielectric'
             - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/Plastic'
             - $ref: '#/components/schemas/GltfPbr'
             - $ref: '#/components/schemas/TwoSided'
           title: Material
@@ -4538,6 +4544,7 @@ components:
                 gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
                 phong: '#/components/schemas/Phong'
+                plastic: '#/components/schemas/Plastic'
                 rough_conductor: '#/components/schemas/RoughConductor'
                 rough_dielectric: '#/components/schemas/RoughDielectric'
                 rough_plastic: '#/components/schemas/RoughPlastic'
@@ -4555,6 +4562,7 @@ components:
             - $ref: '#/components/schemas/RoughDielectric'
             - $ref: '#/components/schemas/ThinDielectric'
             - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/Plastic'
             - $ref: '#/components/schemas/GltfPbr'
             - $ref: '#/components/schemas/TwoSided'
           title: Material
@@ -5565,6 +5573,7 @@ components:
                 gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
                 phong: '#/components/schemas/Phong'
+                plastic: '#/components/schemas/Plastic'
                 rough_conductor: '#/components/schemas/RoughConductor'
                 rough_dielectric: '#/components/schemas/RoughDielectric'
                 rough_plastic: '#/components/schemas/RoughPlastic'
@@ -5582,6 +5591,7 @@ components:
             - $ref: '#/components/schemas/RoughDielectric'
             - $ref: '#/components/schemas/ThinDielectric'
             - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/Plastic'
             - $ref: '#/components/schemas/GltfPbr'
             - $ref: '#/components/schemas/TwoSided'
           title: Material
@@ -6269,6 +6279,166 @@ components:
           type: string
       title: PhotonIntegrator
       type: object
+    Plastic:
+      additionalProperties: false
+      properties:
+        normal_map:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'tangent-space normal map: RGB = (n + 1) / 2 with x along the surface''s +u tangent, y along +v, z
+            along the normal (OpenGL / glTF convention); linear data'
+          title: Normal Map
+        normal_scale:
+          default: 1.0
+          description: scales the normal map's x and y before normalising (glTF normalTexture.scale)
+          maximum: 100.0
+          minimum: 0.0
+          title: Normal Scale
+          type: number
+        opacity:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'alpha mask (cut-out, glTF alphaMode MASK): the image''s alpha channel, or its first channel if it
+            has none; the surface is absent where it is below `alpha_cutoff`, for every ray'
+          title: Opacity
+        alpha_cutoff:
+          default: 0.5
+          description: 'with `opacity`: cut out below this (glTF alphaCutoff)'
+          maximum: 1.0
+          minimum: 0.0
+          title: Alpha Cutoff
+          type: number
+        type:
+          const: plastic
+          default: plastic
+          description: '`plastic`: a Lambertian base under a smooth dielectric coat (Mitsuba 3''s plastic): the coat''s Fresnel
+            reflection (a delta lobe) plus the base seen through the coat; one-sided (wrap it in two_sided)'
+          title: Type
+          type: string
+        diffuse_reflectance:
+          default:
+          - 0.5
+          - 0.5
+          - 0.5
+          description: linear-RGB albedo of the base, or a texture
+          oneOf:
+          - anyOf:
+            - items:
+                type: number
+              maxItems: 3
+              minItems: 3
+              type: array
+            - maximum: 1
+              minimum: 0
+              type: number
+            - additionalProperties: false
+              properties:
+                spectrum:
+                  description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                  items:
+                    items:
+                      type: number
+                    maxItems: 2
+                    minItems: 2
+                    type: array
+                  minItems: 2
+                  type: array
+              required:
+              - spectrum
+              type: object
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          title: Diffuse Reflectance
+        specular_reflectance:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - maximum: 1
+            minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+            required:
+            - spectrum
+            type: object
+          default:
+          - 1.0
+          - 1.0
+          - 1.0
+          description: linear-RGB factor on the coat's reflection (1 for a physical coat)
+          title: Specular Reflectance
+        ior:
+          anyOf:
+          - exclusiveMinimum: 1.0
+            maximum: 10.0
+            type: number
+          - type: 'null'
+          default: null
+          description: the coat's index of refraction, exterior 1 (default 1.49)
+          title: Ior
+        int_ior:
+          anyOf:
+          - maximum: 10.0
+            minimum: 1.0
+            type: number
+          - type: 'null'
+          default: null
+          description: the coat's index (Mitsuba's int_ior), instead of `ior`
+          title: Int Ior
+        ext_ior:
+          anyOf:
+          - maximum: 10.0
+            minimum: 1.0
+            type: number
+          - type: 'null'
+          default: null
+          description: the exterior index (Mitsuba's ext_ior; default 1)
+          title: Ext Ior
+        nonlinear:
+          default: false
+          description: 'true: the base-coat interreflections as the physical series rho / (1 - F_dr rho) (saturates colours;
+            per texel for a texture); false (Mitsuba''s default): rho / (1 - F_dr), linear in the albedo'
+          title: Nonlinear
+          type: boolean
+      title: Plastic
+      type: object
     PointLight:
       additionalProperties: false
       properties:
@@ -6371,6 +6541,7 @@ components:
                 gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
                 phong: '#/components/schemas/Phong'
+                plastic: '#/components/schemas/Plastic'
                 rough_conductor: '#/components/schemas/RoughConductor'
                 rough_dielectric: '#/components/schemas/RoughDielectric'
                 rough_plastic: '#/components/schemas/RoughPlastic'
@@ -6388,6 +6559,7 @@ components:
             - $ref: '#/components/schemas/RoughDielectric'
             - $ref: '#/components/schemas/ThinDielectric'
             - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/Plastic'
             - $ref: '#/components/schemas/GltfPbr'
             - $ref: '#/components/schemas/TwoSided'
           title: Material
@@ -6543,6 +6715,7 @@ components:
                 gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
                 phong: '#/components/schemas/Phong'
+                plastic: '#/components/schemas/Plastic'
                 rough_conductor: '#/components/schemas/RoughConductor'
                 rough_dielectric: '#/components/schemas/RoughDielectric'
                 rough_plastic: '#/components/schemas/RoughPlastic'
@@ -6560,6 +6733,7 @@ components:
             - $ref: '#/components/schemas/RoughDielectric'
             - $ref: '#/components/schemas/ThinDielectric'
             - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/Plastic'
             - $ref: '#/components/schemas/GltfPbr'
             - $ref: '#/components/schemas/TwoSided'
           title: Material
@@ -7244,35 +7418,44 @@ components:
           title: Type
           type: string
         diffuse_reflectance:
-          anyOf:
-          - items:
-              type: number
-            maxItems: 3
-            minItems: 3
-            type: array
-          - maximum: 1
-            minimum: 0
-            type: number
-          - additionalProperties: false
-            properties:
-              spectrum:
-                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
-                items:
-                  items:
-                    type: number
-                  maxItems: 2
-                  minItems: 2
-                  type: array
-                minItems: 2
-                type: array
-            required:
-            - spectrum
-            type: object
           default:
           - 0.5
           - 0.5
           - 0.5
-          description: linear-RGB albedo of the base
+          description: linear-RGB albedo of the base, or a texture
+          oneOf:
+          - anyOf:
+            - items:
+                type: number
+              maxItems: 3
+              minItems: 3
+              type: array
+            - maximum: 1
+              minimum: 0
+              type: number
+            - additionalProperties: false
+              properties:
+                spectrum:
+                  description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                  items:
+                    items:
+                      type: number
+                    maxItems: 2
+                    minItems: 2
+                    type: array
+                  minItems: 2
+                  type: array
+              required:
+              - spectrum
+              type: object
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
           title: Diffuse Reflectance
         specular_reflectance:
           anyOf:
@@ -7402,6 +7585,7 @@ components:
                 gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
                 phong: '#/components/schemas/Phong'
+                plastic: '#/components/schemas/Plastic'
                 rough_conductor: '#/components/schemas/RoughConductor'
                 rough_dielectric: '#/components/schemas/RoughDielectric'
                 rough_plastic: '#/components/schemas/RoughPlastic'
@@ -7419,6 +7603,7 @@ components:
             - $ref: '#/components/schemas/RoughDielectric'
             - $ref: '#/components/schemas/ThinDielectric'
             - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/Plastic'
             - $ref: '#/components/schemas/GltfPbr'
             - $ref: '#/components/schemas/TwoSided'
           title: Material
@@ -7681,6 +7866,7 @@ components:
                 gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
                 phong: '#/components/schemas/Phong'
+                plastic: '#/components/schemas/Plastic'
                 rough_conductor: '#/components/schemas/RoughConductor'
                 rough_dielectric: '#/components/schemas/RoughDielectric'
                 rough_plastic: '#/components/schemas/RoughPlastic'
@@ -7698,6 +7884,7 @@ components:
             - $ref: '#/components/schemas/RoughDielectric'
             - $ref: '#/components/schemas/ThinDielectric'
             - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/Plastic'
             - $ref: '#/components/schemas/GltfPbr'
             - $ref: '#/components/schemas/TwoSided'
           title: Material
@@ -8182,16 +8369,18 @@ components:
           title: Type
           type: string
         bsdf:
-          description: 'the one-sided material to wrap: rough_conductor, rough_plastic or gltf_pbr'
+          description: 'the one-sided material to wrap: rough_conductor, rough_plastic, plastic or gltf_pbr'
           discriminator:
             mapping:
               gltf_pbr: '#/components/schemas/GltfPbr'
+              plastic: '#/components/schemas/Plastic'
               rough_conductor: '#/components/schemas/RoughConductor'
               rough_plastic: '#/components/schemas/RoughPlastic'
             propertyName: type
           oneOf:
           - $ref: '#/components/schemas/RoughConductor'
           - $ref: '#/components/schemas/RoughPlastic'
+          - $ref: '#/components/schemas/Plastic'
           - $ref: '#/components/schemas/GltfPbr'
           title: Bsdf
       required:
@@ -8429,6 +8618,7 @@ components:
                 gltf_pbr: '#/components/schemas/GltfPbr'
                 mirror: '#/components/schemas/Mirror'
                 phong: '#/components/schemas/Phong'
+                plastic: '#/components/schemas/Plastic'
                 rough_conductor: '#/components/schemas/RoughConductor'
                 rough_dielectric: '#/components/schemas/RoughDielectric'
                 rough_plastic: '#/components/schemas/RoughPlastic'
@@ -8446,6 +8636,7 @@ components:
             - $ref: '#/components/schemas/RoughDielectric'
             - $ref: '#/components/schemas/ThinDielectric'
             - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/Plastic'
             - $ref: '#/components/schemas/GltfPbr'
             - $ref: '#/components/schemas/TwoSided'
           description: named materials that shapes refer to by name; `default`, unless defined here, is a diffuse of reflectance
