@@ -258,7 +258,7 @@ ROUGH = """<scene version="3.0.0">
 </scene>
 """
 
-# The approximated plugins, and roughdielectric: plastic (rough_plastic of alpha 1e-4), roughplastic
+# The approximated plugins, and roughdielectric and plastic (once a rough_plastic of alpha 1e-4, exact now): roughplastic
 # (clfarm's diffuse term takes the smooth coat's Fresnel transmittance), disk (a 256-triangle fan of its area) and a
 # rough glass sphere, lit by an area light and a constant environment (rough glass under delta lights: ROUGH_GLASS).
 APPROXIMATED = """<scene version="3.0.0">
