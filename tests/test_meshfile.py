@@ -190,3 +190,71 @@ def test_obj_numbers_at_the_end_of_the_file_without_a_newline():
     ours = load_mesh(data, "obj")
     assert ours.faces.tolist() == [[0, 1, 2], [1, 3, 2]]
     np.testing.assert_allclose(corners(ours), corners(general(data, "obj")))
+
+
+needs_scanner = pytest.mark.skipif(meshfile._objscan is None, reason="the C OBJ scanner is not built (setup.py)")
+
+
+def numbers_of_every_form(rng, n: int) -> list[str]:
+    """Decimals as files write them: fixed, %g with exponents, 17 significant digits
+    (strtod's path in the scanner), signs, leading/trailing points, integers."""
+    x = rng.normal(scale=10.0 ** rng.integers(-30, 30, n), size=n)
+    forms = ["{:.6f}", "{:.9g}", "{:.17g}", "{:+.3e}", "{:.0f}", "{:.4E}"]
+    out = [forms[i % len(forms)].format(value) for i, value in enumerate(x)]
+    return out + ["1.", ".5", "-.25", "-0", "+7", "0.000000000000000000000001234", "123456789012345678901234"]
+
+
+@needs_scanner
+@pytest.mark.parametrize("layout", ["v", "v/t", "v//n", "v/t/n"])
+@pytest.mark.parametrize("negative", [False, True])
+def test_the_c_scanner_reads_what_the_numpy_reader_reads_bit_for_bit(layout, negative):
+    """The C scanner is an accelerator of the numpy reader: the same arrays, to the bit
+    (correctly rounded decimals, the same 0-based and negative-index resolution)."""
+    v, quads, nrm, uv = grid(5)
+    data = obj_text(v, quads, nrm if "n" in layout else None, uv if "t" in layout else None, layout, negative)
+    nums = numbers_of_every_form(np.random.default_rng(7), 60)
+    # more vertices after the faces (some with a 4th component), then a CRLF quad of negative indices
+    more = [f"v {nums[i]} {nums[i + 1]} {nums[i + 2]}" + (f" {nums[i + 3]}" if i % 2 else "") for i in range(0, len(nums) - 3, 3)]
+    more += ["vt 0.5 0.25 0", "vn 0 0 1"]
+    tail = {"v": "", "v/t": "/-1", "v//n": "//-1", "v/t/n": "/-1/-1"}[layout]
+    data += ("\n".join(more) + "\n").encode() + ("f " + " ".join(f"{-i}{tail}" for i in (1, 2, 3, 4)) + "\r\n").encode()
+    c, ref = meshfile._obj_scan_c(data), meshfile._obj_scan_numpy(data)
+    assert c is not None
+    for got, want in zip(c, ref):
+        assert got.dtype == want.dtype and got.shape == want.shape
+        np.testing.assert_array_equal(got.view(np.uint64) if got.dtype == np.float64 else got, want.view(np.uint64) if want.dtype == np.float64 else want)
+
+
+@needs_scanner
+@pytest.mark.parametrize(
+    "data",
+    [
+        b"v 0 0 zero\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",  # a word where a number is
+        b"v 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",  # a short line
+        b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2\n",  # a face of two corners
+        b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1.5 2 3\n",  # a face index that is not an integer
+        b"v nan 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",  # not a decimal: numpy decides
+        b"v 0x1p3 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+        b"v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2/1 3/1\nf 1 2 3\n",  # mixed layouts
+        b"v 0 0 0\nv 1 0 0\nv 0 1 0\n f 1 2 3\n",  # an indented line
+        b"v 0 0 0\nv 1 0 0 \\\n 2\nv 0 1 0\nf 1 2 3\n",  # a line continuation
+        b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1/ 2/ 3/\n",
+        b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 1234567890123456\n",
+        b"v 0 0 0\nv 1 0 0\nv 0 1 0\n",  # no faces
+    ],
+)
+def test_the_c_scanner_leaves_every_odd_file_to_the_numpy_reader(data):
+    """Whatever is not the plain layout gets None from the scanner: the numpy reader then
+    names the reason (test_bad_obj_files_are_refused_with_the_reason) or hands it to trimesh."""
+    assert meshfile._obj_scan_c(data) is None
+
+
+@needs_scanner
+def test_the_c_scanner_checks_the_arrays_it_is_given():
+    data = b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"
+    counts = meshfile._objscan.count(data)
+    small = np.empty((1, 3))
+    with pytest.raises(ValueError, match="smaller"):
+        meshfile._objscan.fill(data, counts, small, np.empty((0, 2)), np.empty((0, 3)), np.empty((3, 1), np.int64), np.empty(1, np.int64))
+    with pytest.raises(ValueError, match="bad counts"):
+        meshfile._objscan.fill(data, (3, 0, 0, 1, 3, 7), np.empty((3, 3)), np.empty((0, 2)), np.empty((0, 3)), np.empty((3, 1), np.int64), np.empty(1, np.int64))

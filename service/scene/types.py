@@ -23,7 +23,7 @@ from .limits import limits_of
 class ContractModel(BaseModel):
     """Base of every scene model: strict about unknown keys and non-finite numbers."""
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=False)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=False, defer_build=True)
 
 
 def _finite_components(value: tuple[float, ...]) -> tuple[float, ...]:
