@@ -94,15 +94,30 @@ def _client(settings: Settings):
     return FarmClient(settings.url, settings.token)
 
 
+def _exit_on_farm_error(e: Exception) -> None:
+    """typer.Exit for an error of the farm client (the API's answer, or no answer). Its modules
+    (httpx: ~0.2 s of imports) are loaded only by commands that talk to a farm, so an error of
+    theirs can only come when they are loaded: ``render --in-process`` never imports them."""
+    import sys
+
+    client, httpx = sys.modules.get("service.client"), sys.modules.get("httpx")
+    if client is not None and isinstance(e, client.FarmError):
+        console.print(f"[red]{e.detail}[/]", highlight=False)
+        for m in e.errors:
+            if m != e.detail:
+                console.print(f"  {m}", markup=False, highlight=False)
+        raise typer.Exit(EXIT_BAD_INPUT if 400 <= e.status < 500 else EXIT_UNREACHABLE) from None
+    if httpx is not None and isinstance(e, httpx.TransportError):
+        console.print(f"[red]cannot reach the farm[/]: {e}")
+        raise typer.Exit(EXIT_UNREACHABLE) from None
+
+
 def _fail_on_errors(fn):
     """Print farm and scene errors plainly (no traceback) with the right exit code."""
     import functools
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
-        import httpx
-
-        from .client import FarmError
         from .frame_ranges import FrameRangeError
         from .scene import SceneError
 
@@ -113,15 +128,6 @@ def _fail_on_errors(fn):
             for m in e.messages:
                 console.print(f"  {m}", markup=False, highlight=False)
             raise typer.Exit(EXIT_BAD_INPUT) from None
-        except FarmError as e:
-            console.print(f"[red]{e.detail}[/]", highlight=False)
-            for m in e.errors:
-                if m != e.detail:
-                    console.print(f"  {m}", markup=False, highlight=False)
-            raise typer.Exit(EXIT_BAD_INPUT if 400 <= e.status < 500 else EXIT_UNREACHABLE) from None
-        except httpx.TransportError as e:
-            console.print(f"[red]cannot reach the farm[/]: {e}")
-            raise typer.Exit(EXIT_UNREACHABLE) from None
         except FileNotFoundError as e:
             console.print(f"[red]{e}[/]")
             raise typer.Exit(EXIT_BAD_INPUT) from None
@@ -138,6 +144,9 @@ def _fail_on_errors(fn):
                 raise
             console.print(f"[red]a file the scene names cannot be used:[/] {e}", highlight=False)
             raise typer.Exit(EXIT_BAD_INPUT) from None
+        except Exception as e:
+            _exit_on_farm_error(e)
+            raise
 
     return wrapper
 
@@ -782,7 +791,7 @@ def _render_in_process(settings: Settings, scene_path: Path, data: dict, output:
     from worker.bvh_sharing import DirectoryBvhShare
     from worker.render import render_frame
 
-    from .client import check_named_files
+    from .scene_files import check_named_files
 
     check_named_files(scene, scene_path.parent, allow_outside=allow_outside)
 
@@ -861,9 +870,9 @@ def _render(
     frame: int | None,
     allow_outside: bool,
 ) -> None:
-    from .client import apply_overrides, check_named_files, load_scene_file
     from .scene import validate_scene
     from .scene.frame_document import frame_document
+    from .scene_files import apply_overrides, check_named_files, load_scene_file
 
     data = apply_overrides(load_scene_file(scene), spp)
     data = frame_document(data, frame, settings.limits)  # frame K as a still scene; every path below renders stills

@@ -28,6 +28,7 @@ from .jobs import TERMINAL_STATES
 from .scene import validate_scene
 from .scene.limits import Limits
 from .scene.shapes import Mesh, Terrain
+from .scene_files import apply_overrides, check_named_files, load_scene_file, read_named_file, resolve_named_file
 
 _TERMINAL = frozenset(state.value for state in TERMINAL_STATES)
 
@@ -256,82 +257,6 @@ def _worth_reconnecting(e: BaseException) -> bool:
     return isinstance(e, httpx.TransportError) or (isinstance(e, FarmError) and e.status >= 500)
 
 
-def load_scene_file(path: Path) -> dict:
-    try:
-        return json.loads(Path(path).read_text())
-    except OSError as e:
-        raise FileNotFoundError(f"cannot read {path}: {e.strerror}") from None
-    except json.JSONDecodeError as e:
-        from .scene import SceneError
-
-        raise SceneError([f"scene is not valid JSON: {e.msg} at line {e.lineno} column {e.colno}"]) from None
-
-
-def apply_overrides(data: dict, spp: int | None = None) -> dict:
-    data = copy.deepcopy(data)
-    if spp is not None:
-        integrator = data.setdefault("integrator", {})
-        if isinstance(integrator, dict):
-            integrator["spp"] = spp
-    return data
-
-
-def outside_folder_message(where: str, name: str, folder: Path, resolved: Path) -> str:
-    shown = f"{name} (which resolves to {resolved})" if str(resolved) != name else name
-    return f"{where}: {shown} is outside the scene's folder {folder}; pass --allow-outside-files to use it anyway"
-
-
-def resolve_named_file(base_dir: Path, name: str, where: str, allow_outside: bool = False) -> Path:
-    """The real path of a file a scene names (relative to the scene file's folder), or a SceneError
-    naming the field when it resolves (``..``, an absolute path, symlinks) outside that folder."""
-    from .scene import SceneError
-
-    folder = Path(base_dir).resolve()
-    path = (folder / name).resolve()  # an absolute name replaces the folder
-    if not allow_outside and not path.is_relative_to(folder):
-        raise SceneError([outside_folder_message(where, name, folder, path)])
-    return path
-
-
-def _read_named_file(base_dir: Path, name: str, where: str, allow_outside: bool = False) -> bytes:
-    """The bytes of a file a scene names (relative to the scene file), or a SceneError naming the field."""
-    path = resolve_named_file(base_dir, name, where, allow_outside)
-    try:
-        return path.read_bytes()
-    except OSError as e:
-        from .scene import SceneError
-
-        raise SceneError([f"{where}: cannot read {name}: {e.strerror}"]) from None
-
-
-def named_files(scene) -> list[tuple[str, str]]:
-    """(field, path) of every file the scene names: meshes, texture images, the volume grid."""
-    out = [(f"shapes[{i}].file", name) for i, name in scene.file_refs()]
-    out += [(f"{where}.file", name) for where, _, name in scene.texture_file_refs()]
-    if scene.volume_file_ref() is not None:
-        out.append(("volume.file", scene.volume_file_ref()))
-    return out
-
-
-def check_named_files(scene, base_dir: Path, allow_outside: bool = False) -> None:
-    """A SceneError naming each field whose file is outside the scene's folder or cannot be read (before anything renders)."""
-    import os
-
-    from .scene import SceneError
-
-    bad = []
-    for where, name in named_files(scene):
-        try:
-            path = resolve_named_file(base_dir, name, where, allow_outside)
-        except SceneError as e:
-            bad += e.messages
-            continue
-        if not path.is_file() or not os.access(path, os.R_OK):
-            bad.append(f"{where}: cannot read {name}: {'not a readable file' if path.exists() else 'no such file'}")
-    if bad:
-        raise SceneError(bad)
-
-
 def prepare_scene(data: dict, base_dir: Path, client: FarmClient, limits: Limits, allow_outside: bool = False) -> dict:
     """Validate locally, upload the mesh, texture and volume files the scene names by path, and name them by hash instead.
 
@@ -341,7 +266,7 @@ def prepare_scene(data: dict, base_dir: Path, client: FarmClient, limits: Limits
     check_named_files(scene, base_dir, allow_outside)  # every bad file at once, before anything is uploaded
     data = copy.deepcopy(data)
     for i, name in scene.file_refs():
-        blob = _read_named_file(base_dir, name, f"shapes[{i}].file", allow_outside)
+        blob = read_named_file(base_dir, name, f"shapes[{i}].file", allow_outside)
         shape = data["shapes"][i]
         shape.pop("file", None)
         shape["asset"] = client.upload_asset(blob)
@@ -351,7 +276,7 @@ def prepare_scene(data: dict, base_dir: Path, client: FarmClient, limits: Limits
     formats = {w: getattr(t, "format", None) for w, _, t in scene.textures()}  # image textures have one
     formats.update({w: x.format for w, _, x in scene.environment_images()})
     for where, keys, name in scene.texture_file_refs():
-        blob = _read_named_file(base_dir, name, f"{where}.file", allow_outside)
+        blob = read_named_file(base_dir, name, f"{where}.file", allow_outside)
         texture = data
         for k in keys:
             texture = texture[k]
@@ -360,7 +285,7 @@ def prepare_scene(data: dict, base_dir: Path, client: FarmClient, limits: Limits
         texture["format"] = formats[where]
     volume = scene.volume
     if volume is not None and volume.file is not None:
-        blob = _read_named_file(base_dir, volume.file, "volume.file", allow_outside)
+        blob = read_named_file(base_dir, volume.file, "volume.file", allow_outside)
         data["volume"].pop("file", None)
         data["volume"]["asset"] = client.upload_asset(blob)
         data["volume"]["format"] = volume.format
