@@ -13,6 +13,10 @@ setup(
             extra_link_args=["-pthread"],  # the builder's threads (worker/bvh/_build.c)
         ),
         # the OBJ reader's scanner (service/scene/meshfile.py falls back to numpy without it)
-        Extension("service.scene._objscan", sources=["service/scene/_objscan.c"], extra_compile_args=["-O3", "-std=c99", "-fno-math-errno"]),
+        Extension(
+            "service.scene._objscan",
+            sources=["service/scene/_objscan.c"],
+            extra_compile_args=["-O3", "-std=c99", "-fno-math-errno"],
+        ),
     ]
 )

@@ -209,7 +209,8 @@ def _submit(
     frames: str | None = None,
 ) -> dict:
     from .cli_frames import with_frames
-    from .client import apply_overrides, load_scene_file, prepare_scene
+    from .client import prepare_scene
+    from .scene_files import apply_overrides, load_scene_file
 
     data = with_frames(apply_overrides(load_scene_file(scene_path), spp), frames)
     data = prepare_scene(data, scene_path.parent, client, settings.limits, allow_outside=allow_outside)

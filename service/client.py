@@ -28,7 +28,7 @@ from .jobs import TERMINAL_STATES
 from .scene import validate_scene
 from .scene.limits import Limits
 from .scene.shapes import Mesh, Terrain
-from .scene_files import apply_overrides, check_named_files, load_scene_file, read_named_file, resolve_named_file
+from .scene_files import check_named_files, read_named_file
 
 _TERMINAL = frozenset(state.value for state in TERMINAL_STATES)
 

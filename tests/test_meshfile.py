@@ -204,6 +204,11 @@ def numbers_of_every_form(rng, n: int) -> list[str]:
     return out + ["1.", ".5", "-.25", "-0", "+7", "0.000000000000000000000001234", "123456789012345678901234"]
 
 
+def bits(a: np.ndarray) -> np.ndarray:
+    """A float64 array's bit patterns (equal means equal to the last bit, -0.0 apart from 0.0)."""
+    return a.view(np.uint64) if a.dtype == np.float64 else a
+
+
 @needs_scanner
 @pytest.mark.parametrize("layout", ["v", "v/t", "v//n", "v/t/n"])
 @pytest.mark.parametrize("negative", [False, True])
@@ -220,9 +225,9 @@ def test_the_c_scanner_reads_what_the_numpy_reader_reads_bit_for_bit(layout, neg
     data += ("\n".join(more) + "\n").encode() + ("f " + " ".join(f"{-i}{tail}" for i in (1, 2, 3, 4)) + "\r\n").encode()
     c, ref = meshfile._obj_scan_c(data), meshfile._obj_scan_numpy(data)
     assert c is not None
-    for got, want in zip(c, ref):
+    for got, want in zip(c, ref, strict=True):
         assert got.dtype == want.dtype and got.shape == want.shape
-        np.testing.assert_array_equal(got.view(np.uint64) if got.dtype == np.float64 else got, want.view(np.uint64) if want.dtype == np.float64 else want)
+        np.testing.assert_array_equal(bits(got), bits(want))
 
 
 @needs_scanner
@@ -253,8 +258,12 @@ def test_the_c_scanner_leaves_every_odd_file_to_the_numpy_reader(data):
 def test_the_c_scanner_checks_the_arrays_it_is_given():
     data = b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"
     counts = meshfile._objscan.count(data)
-    small = np.empty((1, 3))
+    assert counts == (3, 0, 0, 1, 3, 1)
+    rest = (np.empty((0, 2)), np.empty((0, 3)), np.empty((3, 1), np.int64), np.empty(1, np.int64))
     with pytest.raises(ValueError, match="smaller"):
-        meshfile._objscan.fill(data, counts, small, np.empty((0, 2)), np.empty((0, 3)), np.empty((3, 1), np.int64), np.empty(1, np.int64))
+        meshfile._objscan.fill(data, counts, np.empty((1, 3)), *rest)
     with pytest.raises(ValueError, match="bad counts"):
-        meshfile._objscan.fill(data, (3, 0, 0, 1, 3, 7), np.empty((3, 3)), np.empty((0, 2)), np.empty((0, 3)), np.empty((3, 1), np.int64), np.empty(1, np.int64))
+        meshfile._objscan.fill(data, (3, 0, 0, 1, 3, 7), np.empty((3, 3)), *rest)
+    v = np.empty((3, 3))
+    assert meshfile._objscan.fill(data, counts, v, *rest) is True
+    assert v.tolist() == [[0, 0, 0], [1, 0, 0], [0, 1, 0]] and rest[2].ravel().tolist() == [0, 1, 2]
