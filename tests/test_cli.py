@@ -169,6 +169,33 @@ def test_no_farm_configured_is_a_clear_error():
     assert r.exit_code == 3 and "CLFARM_URL" in r.stderr
 
 
+def test_an_unreachable_farm_is_a_clear_error():
+    """The farm client's errors are told apart where its modules are loaded (service/cli.py)."""
+    r = clfarm_in_process("--url", f"http://127.0.0.1:{free_port()}", "status", "ffffffffffff")
+    assert r.exit_code == 3 and "cannot reach the farm" in r.stderr
+
+
+# What `render --in-process` of a clfarm JSON scene must not import: the farm client, the API,
+# Redis, the importers and trimesh (the start-up a user waits for before the first sample).
+FARM_MODULES = ("httpx", "fastapi", "redis", "trimesh", "service.client", "service.importers", "service.api")
+
+
+def test_render_in_process_imports_no_farm_modules(scene_file, tmp_path):
+    out = tmp_path / "out.exr"
+    code = (
+        "import sys\n"
+        "from service.cli import app\n"
+        f"sys.argv = ['clfarm', 'render', {str(scene_file)!r}, '-o', {str(out)!r}, '--in-process', '--spp', '1']\n"
+        "try:\n    app()\nexcept SystemExit as e:\n    assert not e.code, e.code\n"
+        f"print(sorted(m for m in sys.modules if m.split('.')[0] in {FARM_MODULES!r} or m in {FARM_MODULES!r}"
+        " or any(m.startswith(f + '.') for f in " + repr(FARM_MODULES) + ")))\n"
+    )
+    env = clean_env(CLFARM_PREPARED_CACHE_DIR=str(tmp_path / "bvh-cache"))
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300, cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    assert out.is_file() and r.stdout.strip().splitlines()[-1] == "[]"
+
+
 def test_up_runs_the_farm_and_ctrl_c_stops_all_of_it(tmp_path, scene_file):
     port = free_port()
     proc = subprocess.Popen(

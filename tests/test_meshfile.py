@@ -267,3 +267,32 @@ def test_the_c_scanner_checks_the_arrays_it_is_given():
     v = np.empty((3, 3))
     assert meshfile._objscan.fill(data, counts, v, *rest) is True
     assert v.tolist() == [[0, 0, 0], [1, 0, 0], [0, 1, 0]] and rest[2].ravel().tolist() == [0, 1, 2]
+
+
+@needs_scanner
+def test_the_c_scanner_on_mutated_files_agrees_with_numpy_or_leaves_them_to_it():
+    """Random edits of a small OBJ (digits, signs, slashes, points, newlines, backslashes): every
+    file the scanner accepts, numpy reads to the same arrays; the others are numpy's to judge."""
+    base = b"v 0 0 0\nv 1.5 0 -2e-3\nv 0 1 0\nv 1 1 1\nvt 0 0\nvt 1 0\nvn 0 0 1\nf 1/1/1 2/2/1 3/1/1\nf -1/-1/-1 -2/-2/-1 -3/-1/-1 -4/-2/-1\n"
+    alphabet = b"0123456789 ./-+eE\nvtnf\r\t#x\\"
+    rng = np.random.default_rng(11)
+    accepted = 0
+    for _ in range(1000):
+        d = bytearray(base)
+        for _ in range(int(rng.integers(1, 4))):
+            i, ch = int(rng.integers(len(d))), alphabet[int(rng.integers(len(alphabet)))]
+            op = int(rng.integers(3))
+            if op == 0:
+                d[i] = ch
+            elif op == 1:
+                d.insert(i, ch)
+            else:
+                del d[i]
+        c = meshfile._obj_scan_c(bytes(d))
+        if c is None:
+            continue
+        accepted += 1
+        for got, want in zip(c, meshfile._obj_scan_numpy(bytes(d)), strict=True):
+            assert got.dtype == want.dtype and got.shape == want.shape, bytes(d)
+            np.testing.assert_array_equal(bits(got), bits(want), err_msg=repr(bytes(d)))
+    assert accepted > 100  # the edits leave many files in the plain layout
