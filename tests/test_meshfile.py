@@ -273,7 +273,8 @@ def test_the_c_scanner_checks_the_arrays_it_is_given():
 def test_the_c_scanner_on_mutated_files_agrees_with_numpy_or_leaves_them_to_it():
     """Random edits of a small OBJ (digits, signs, slashes, points, newlines, backslashes): every
     file the scanner accepts, numpy reads to the same arrays; the others are numpy's to judge."""
-    base = b"v 0 0 0\nv 1.5 0 -2e-3\nv 0 1 0\nv 1 1 1\nvt 0 0\nvt 1 0\nvn 0 0 1\nf 1/1/1 2/2/1 3/1/1\nf -1/-1/-1 -2/-2/-1 -3/-1/-1 -4/-2/-1\n"
+    base = b"v 0 0 0\nv 1.5 0 -2e-3\nv 0 1 0\nv 1 1 1\nvt 0 0\nvt 1 0\nvn 0 0 1\n"
+    base += b"f 1/1/1 2/2/1 3/1/1\nf -1/-1/-1 -2/-2/-1 -3/-1/-1 -4/-2/-1\n"
     alphabet = b"0123456789 ./-+eE\nvtnf\r\t#x\\"
     rng = np.random.default_rng(11)
     accepted = 0
