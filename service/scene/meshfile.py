@@ -295,7 +295,7 @@ def _obj_fast(data: bytes) -> MeshData:
 
 def _obj_scan_c(data: bytes):
     """`_obj_scan_numpy`'s arrays from the C scanner (service/scene/_objscan.c: one pass,
-    without the GIL, ~10x faster), or None where it is not built or leaves the file to numpy
+    without the GIL, ~8x faster), or None where it is not built or leaves the file to numpy
     (anything but the plain layout: numpy then names the reason, or hands it to trimesh)."""
     if _objscan is None:
         return None
