@@ -71,6 +71,7 @@ __kernel void lanes_k(float4 wo4, float ax, float ay, __global const float4* u4,
 
     RoughPlastic rp;
     rp.rho = v3(LF(0.7f), LF(0.3f), LF(0.1f)); rp.ks = one; rp.eta = LF(1.5f); rp.fdr_int = LF(FDR_INT); rp.ax = AX; rp.ay = AY;
+    rp.tables = mc; rp.coat_at = LI(0);  // the smooth coat (tests/test_rough_coat.py tests the tables)
     const li pok = rough_plastic_sample(&rp, wo_up, ul, u, &ps);
     const lv3 pf = rough_plastic_eval(&rp, wo_up, wi);
     const lf pp = rough_plastic_pdf(&rp, wo_up, wi);

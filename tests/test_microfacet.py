@@ -25,6 +25,7 @@ import kernels
 from tests.chi2 import N_TESTS, SphericalDomain, chi2_test, corrected_alpha
 from worker.fresnel_diffuse import diffuse_fresnel_reflectance
 from worker.fresnel_diffuse import fresnel_dielectric as fresnel_f64
+from worker.rough_coat_transmittance import rough_coat
 
 KERNEL = r"""
 #include "bsdfs/bsdf.cl"
@@ -36,7 +37,7 @@ KERNEL = r"""
 #include "bsdfs/gltf_pbr.cl"
 #include "sampling/sobol_owen.cl"
 
-// p: ax, ay, eta, fdr, c0 (4-6), c1 (7-9), c2 (10-12), metallic, roughness
+// p: ax, ay, eta, fdr, c0 (4-6), c1 (7-9), c2 (10-12), metallic, roughness, coat table's index (its 64 floats follow)
 #define K_COND_IOR 0
 #define K_COND_F82 1
 #define K_DIELECTRIC 2
@@ -55,6 +56,7 @@ inline ConductorFresnel cond(int kind, __global const float* p) {
 inline RoughPlastic plastic(__global const float* p) {
     RoughPlastic r;
     r.ax = p[0]; r.ay = p[1]; r.eta = p[2]; r.fdr_int = p[3]; r.rho = P3(p, 4); r.ks = P3(p, 7);
+    r.tables = p; r.coat_at = (int)p[15];  // p[15]: where in p the coat's table lies, or 0 (the smooth coat)
     return r;
 }
 inline GltfPbr gltf(__global const float* p) {
@@ -155,6 +157,15 @@ GOLD = ((0.143036, 0.3753071, 1.442045), (3.982997, 2.385556, 1.603359))  # Mits
 def params(ax=0.3, ay=None, eta=1.5, fdr=0.0, c0=(1, 1, 1), c1=(1, 1, 1), c2=(1, 1, 1), metallic=0.0, roughness=0.5):
     ay = ax if ay is None else ay
     return np.array([ax, ay, eta, fdr, *c0, *c1, *c2, metallic, roughness, 0.0], np.float32)
+
+
+def coat_params(ax=0.3, eta=1.5, c0=(0.7, 0.3, 0.1), c1=(1, 1, 1)):
+    """A rough plastic's params with its rough coat (worker/rough_coat_transmittance.py): the
+    internal reflectance as fdr, the transmittance table after the 16 params (p[15] = 16)."""
+    coat = rough_coat("ggx", ax, eta)
+    p = params(ax=ax, eta=eta, fdr=coat.internal_reflectance, c0=c0, c1=c1)
+    p[15] = 16
+    return np.concatenate([p, coat.table.astype(np.float32)])
 
 
 class Program:
@@ -313,6 +324,7 @@ BSDFS = (
         (f"plastic-a{a}-t{t:g}", PLASTIC, params(ax=a, eta=1.5, fdr=diffuse_fresnel_reflectance(1 / 1.5), c0=(0.7, 0.3, 0.1)), t)
         for a, t in ((0.1, 10.0), (0.3, 45.0), (0.7, 80.0))
     ]
+    + [("plastic-rough-coat-a0.4-t70", PLASTIC, coat_params(ax=0.4), 70.0)]
     + [
         (f"gltf-r{r}-m{m}-t{t:g}", GLTF, params(c0=(0.9, 0.5, 0.2), metallic=m, roughness=r), t)
         for r, m, t in ((0.3, 0.0, 10.0), (0.55, 1.0, 45.0), (0.85, 0.5, 80.0))
@@ -349,6 +361,7 @@ RECIPROCAL = [
     ("conductor", COND_IOR, params(ax=0.25, ay=0.6, **GOLD_P)),
     ("conductor-f82", COND_F82, params(ax=0.4, c0=(0.9, 0.6, 0.3), c1=(0.8, 0.9, 1.0))),
     ("plastic", PLASTIC, params(ax=0.3, eta=1.5, fdr=diffuse_fresnel_reflectance(1 / 1.5), c0=(0.7, 0.3, 0.1))),
+    ("plastic-rough-coat", PLASTIC, coat_params(ax=0.3)),
     ("gltf", GLTF, params(c0=(0.9, 0.5, 0.2), metallic=0.4, roughness=0.5)),
     ("dielectric-reflection", DIELECTRIC, params(ax=0.3, ay=0.5, eta=1.5)),
 ]

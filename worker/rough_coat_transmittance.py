@@ -203,3 +203,16 @@ def lerp_table(table: np.ndarray, cos: np.ndarray) -> np.ndarray:
     i = np.minimum(x.astype(np.int64), RES - 2)
     w = x - i
     return (1.0 - w) * table[i] + w * table[i + 1]
+
+
+def rough_plastic_coat(m) -> RoughCoat | None:
+    """The coat of a rough_plastic material (service/scene/materials.py: RoughPlastic), or None
+    where it has a roughness_texture: the alpha then varies over the surface, and the kernel
+    lights the base through the smooth coat's 1 − F instead (Mitsuba's roughplastic takes a
+    scalar alpha only). An anisotropic coat (Mitsuba's roughplastic refuses one) is tabulated
+    as the isotropic coat of alpha √(alpha_u alpha_v): an approximation, its specular lobe
+    stays anisotropic."""
+    if getattr(m, "roughness_texture", None) is not None:
+        return None
+    au, av = m.alphas()
+    return rough_coat(getattr(m, "distribution", "ggx"), float(np.sqrt(au * av)), float(m.eta()))

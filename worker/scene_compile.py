@@ -50,6 +50,8 @@ from .bvh.ellipsoids import Ellipsoids, MovingSpheres
 from .bvh.moving_triangles import MovingTriangles
 from .fresnel_diffuse import diffuse_fresnel_reflectance
 from .geometry import find_parallelograms
+from .rough_coat_transmittance import RES as ROUGH_COAT_RES
+from .rough_coat_transmittance import RoughCoat, rough_plastic_coat
 from .motion_blur import Ends, camera_motion, moving_spheres, moving_triangles, shutter_ends
 from .surface_maps import link_maps, maps_record, needs_tangents
 from .tangents import transform_tangents, vertex_tangents
@@ -122,6 +124,9 @@ class CompiledScene:
     # materials buffer; the triangles' vertex tangents (n, 3, 4) where a material needs them,
     # -1 in tangent_rows for the others; the geometry core's alpha masks (worker/alpha_masks.py)
     material_maps: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4), np.float32))
+    # the rough plastics' coat tables (worker/rough_coat_transmittance.py), ROUGH_COAT_RES floats each, after
+    # the maps records in the materials buffer (kernels/layout/materials.py: rough_plastic's p1)
+    coat_tables: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4), np.float32))
     tri_tangents: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 4), np.float32))
     tangent_rows: np.ndarray | None = None
     # (n, 3, 4) float32: the vertices' colours of every triangle (zeros where a mesh has none), or (0, 3, 4)
@@ -187,16 +192,18 @@ def _rgb_or_texture(value) -> tuple:
     return value if isinstance(value, tuple) else (0.0, 0.0, 0.0)
 
 
-def material_record(m) -> np.ndarray:
-    """The (4, 4) float32 record of kernels/layout/materials.py: MATERIAL."""
+def material_record(m, coat: RoughCoat | None = None) -> np.ndarray:
+    """The (4, 4) float32 record of kernels/layout/materials.py: MATERIAL. coat: a rough_plastic's
+    rough coat (worker/rough_coat_transmittance.py), whose internal reflectance the record takes;
+    link_coat_tables points its coat field at the coat's table. None: the smooth coat's (the kernel's 1 - F)."""
     if isinstance(m, TwoSided):  # the wrapped material's record, shaded from both sides
-        rec = material_record(m.bsdf)
+        rec = material_record(m.bsdf, coat)
         rec[0, 1] = float(int(rec[0, 1]) | MAT_FLAG_TWO_SIDED)
         return rec
     rec = np.zeros((), MATERIAL_DTYPE)
     rec["type"] = MATERIAL_CODES[m.type]
     if isinstance(m, (RoughConductor, RoughDielectric, RoughPlastic, GltfPbr, ThinDielectric)):
-        _microfacet_record(m, rec)
+        _microfacet_record(m, rec, coat)
     elif isinstance(m, Diffuse):
         rec["flags"] = MAT_FLAG_TWO_SIDED if m.two_sided else 0
         rec["c0"] = _rgb_or_texture(m.reflectance)
@@ -226,7 +233,7 @@ def material_record(m) -> np.ndarray:
     return rec.reshape(1).view(np.float32).reshape(4, 4).copy()
 
 
-def _microfacet_record(m, rec: np.ndarray) -> None:
+def _microfacet_record(m, rec: np.ndarray, coat: RoughCoat | None = None) -> None:
     """The microfacet-era types' fields (kernels/layout/materials.py's table); one-sided but the dielectrics."""
     if isinstance(m, RoughConductor):
         rec["p0"], rec["p1"] = m.alphas()
@@ -247,7 +254,9 @@ def _microfacet_record(m, rec: np.ndarray) -> None:
         rec["c0"], rec["c1"] = m.specular_reflectance, m.specular_transmittance
     elif isinstance(m, RoughPlastic):
         eta = m.eta()
-        fdr = diffuse_fresnel_reflectance(1.0 / eta)  # the coat seen from inside (Mitsuba's m_fdr_int)
+        # the coat seen from inside: the rough coat's internal reflectance (Mitsuba's roughplastic's
+        # m_internal_reflectance), or the smooth coat's diffuse Fresnel reflectance (its plastic's m_fdr_int)
+        fdr = coat.internal_reflectance if coat is not None else diffuse_fresnel_reflectance(1.0 / eta)
         rho = np.asarray(m.diffuse_reflectance, np.float64)
         if not m.nonlinear:
             # the device sums rho / (1 - F_dr rho); Mitsuba's linear mode is rho / (1 - F_dr): the albedo
@@ -259,6 +268,24 @@ def _microfacet_record(m, rec: np.ndarray) -> None:
     else:
         rec["p0"], rec["p1"] = m.metallic, m.roughness
         rec["c0"] = m.base_color
+
+
+def _coat_index(coats: list[RoughCoat], coat: RoughCoat) -> int:
+    """coat's number among coats, added if new (rough_coat caches, so equal coats are one object)."""
+    for i, c in enumerate(coats):
+        if c is coat:
+            return i
+    coats.append(coat)
+    return len(coats) - 1
+
+
+def link_coat_tables(records: list[np.ndarray], coat_of: list[int], first_record: int) -> None:
+    """Point each rough plastic's record (coat_of[i] >= 0: its coat table's number) at its table:
+    coat = the table's float index in the materials buffer, whose tables start at record first_record."""
+    per_record = ROUGH_COAT_RES // 16  # a table fills whole 16-float records
+    for i, k in enumerate(coat_of):
+        if k >= 0:
+            records[i][3, 3] = float(16 * (first_record + per_record * k))  # MATERIAL's coat
 
 
 # Lane tables (kernels/layout/lanes.py): the lights and materials of scenes with at
@@ -304,7 +331,7 @@ def lane_tables(
         t[LT_ALIAS_INDEX, :n] = light_table[:n, 1]
     m = min(len(materials), LANE_TABLE_W)
     mat = np.ascontiguousarray(materials[:m], np.float32).reshape(m, -1).view(MATERIAL_DTYPE)[:, 0]
-    for name in ("type", "flags", "p0", "p1", "c0", "c1", "c2"):
+    for name in ("type", "flags", "p0", "p1", "c0", "c1", "c2", "coat"):
         row = lanes.ROWS[f"LT_MAT_{name.upper()}"]
         t[row : row + (3 if name[0] == "c" else 1), :m] = mat[name].T
     return t
@@ -457,8 +484,14 @@ def compile_scene(
     named: dict[str, int] = {}
     atlas = TextureAtlas()
 
+    coats: list[RoughCoat] = []  # the rough plastics' coat tables, one per distinct coat
+    coat_of: list[int] = []  # each record's coat table, or -1
+
     def add_record(m, where: str) -> int:
-        rec = material_record(m)
+        inner = m.bsdf if isinstance(m, TwoSided) else m
+        coat = rough_plastic_coat(inner) if isinstance(inner, RoughPlastic) else None
+        rec = material_record(m, coat)
+        coat_of.append(-1 if coat is None else _coat_index(coats, coat))
         textures = m.textures() if hasattr(m, "textures") else {}
         for field_name, texture in textures.items():  # at most one: reflectance or kd
             rec[0, 3] = 1 + atlas.add(texture, assets, max_texture_texels, f"{where}.{field_name}")
@@ -611,6 +644,7 @@ def compile_scene(
     else:
         cdf = np.zeros(len(lights))
     link_maps(records, maps_of)
+    link_coat_tables(records, coat_of, len(records) + len(maps))
     materials_a = np.asarray(records, np.float32).reshape(-1, 4, 4) if records else np.zeros((1, 4, 4), np.float32)
     tri_tangents, tangent_rows = np.zeros((0, 3, 4), np.float32), None
     if any(t is not None for t in tan_chunks):
@@ -646,6 +680,7 @@ def compile_scene(
         shape_of_triangle=owner,
         parallelograms=pairs,
         material_maps=np.asarray(maps, np.float32).reshape(-1, 4, 4),
+        coat_tables=np.asarray([c.table for c in coats], np.float32).reshape(-1, 4, 4),
         tri_tangents=tri_tangents.astype(np.float32),
         tangent_rows=tangent_rows,
         alpha_masks=alpha_masks,

@@ -49,7 +49,7 @@ class SceneBuffers:
             "tri_info": (cs.tri_info, np.int32),
             "spheres": (spheres, np.float32),
             "sphere_info": (cs.sphere_info, np.int32),
-            "materials": (np.concatenate([cs.materials, cs.material_maps]), np.float32),
+            "materials": (np.concatenate([cs.materials, cs.material_maps, cs.coat_tables]), np.float32),
             "emissions": (cs.emissions, np.float32),
             "lights": (cs.lights, np.float32),
             "light_table": (cs.light_table, np.float32),

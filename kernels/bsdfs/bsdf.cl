@@ -33,6 +33,8 @@ typedef struct {
     lv3 c0;    // reflectance / kd / eta / tint
     lv3 c1;    // ks / k
     lv3 c2;    // tint (conductor)
+    li coat;   // rough_plastic: its coat table's float index in `records`, or 0 (kernels/layout/materials.py)
+    __global const float* records;  // the materials buffer it came from (rough_plastic's coat tables lie there)
 } Material;
 
 // The microfacet-era types (codes from MAT_ROUGH_CONDUCTOR up) read c1 and c2, and their p1
@@ -44,6 +46,7 @@ inline li material_is_wide(li type) { return type >= MAT_ROUGH_CONDUCTOR; }
 // table: the materials by field (scene_data.cl's lane tables), or 0: gathers from mats.
 inline Material material_load_from(__global const float4* mats, __global const float* table, li index) {
     Material m;
+    m.records = (__global const float*)mats;
     if (table) {
         m.type = lf_to_li(lane_table(table + (LT_MAT_TYPE - LT_MAT) * LANE_TABLE_W, index));
         m.flags = lf_to_li(lane_table(table + (LT_MAT_FLAGS - LT_MAT) * LANE_TABLE_W, index));
@@ -51,9 +54,11 @@ inline Material material_load_from(__global const float4* mats, __global const f
         m.p1 = lane_table(table + (LT_MAT_P1 - LT_MAT) * LANE_TABLE_W, index);
         m.c0 = lane_table3(table + (LT_MAT_C0 - LT_MAT) * LANE_TABLE_W, index);
         m.c1 = m.c2 = v3_splat(LF(0.0f));
+        m.coat = LI(0);
         if (lany((m.type == MAT_BLINN_PHONG) | (m.type == MAT_CONDUCTOR) | material_is_wide(m.type))) {
             m.c1 = lane_table3(table + (LT_MAT_C1 - LT_MAT) * LANE_TABLE_W, index);
             m.c2 = lane_table3(table + (LT_MAT_C2 - LT_MAT) * LANE_TABLE_W, index);
+            m.coat = lf_to_li(lane_table(table + (LT_MAT_COAT - LT_MAT) * LANE_TABLE_W, index));
         }
         return m;
     }
@@ -65,9 +70,12 @@ inline Material material_load_from(__global const float4* mats, __global const f
     m.p1 = h.w;
     m.c0 = gather_f3(mats, base + MAT_REC_C0 / 4);
     m.c1 = m.c2 = v3_splat(LF(0.0f));
+    m.coat = LI(0);
     if (lany((m.type == MAT_BLINN_PHONG) | (m.type == MAT_CONDUCTOR) | material_is_wide(m.type))) {
         m.c1 = gather_f3(mats, base + MAT_REC_C1 / 4);
-        m.c2 = gather_f3(mats, base + MAT_REC_C2 / 4);
+        const lv4 c2 = gather_f4(mats, base + MAT_REC_C2 / 4);  // c2 and coat
+        m.c2 = v4_xyz(c2);
+        m.coat = lf_to_li(c2.w);
     }
     return m;
 }
@@ -140,6 +148,8 @@ inline RoughPlastic material_rough_plastic(const Material* m) {
     p.fdr_int = m->c2.z;
     p.ax = m->c2.x;
     p.ay = m->c2.y;
+    p.tables = m->records;
+    p.coat_at = m->coat;
     return p;
 }
 

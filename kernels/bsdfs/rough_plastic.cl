@@ -38,14 +38,37 @@ typedef struct {
     lf eta;      // coat index / outside index
     lf fdr_int;  // diffuse Fresnel reflectance of the coat from inside (index 1/eta)
     lf ax, ay;   // GGX alpha of the coat
+    __global const float* tables;  // where the coat tables lie (the materials buffer: material_rough_plastic)
+    li coat_at;  // the float index in `tables` of this coat's transmittance table, or 0: the smooth coat's 1 - F
 } RoughPlastic;
 
-inline lf rough_plastic_spec_prob(const RoughPlastic* p, lv3 wo) {
+// The coat's transmittance t(cos) for light crossing it at cos theta = c: its table
+// (worker/rough_coat_transmittance.py: ROUGH_COAT_RES values at cos = k / (RES - 1)),
+// interpolated linearly as Mitsuba's lerp_gather does, where the plastic has one; the
+// smooth interface's 1 - F(c) elsewhere (a textured alpha).
+#define ROUGH_COAT_RES 64
+inline lf rough_plastic_transmittance(const RoughPlastic* p, lf c) {
+    c = lf_max(c, LF(0.0f));
     lf cos_t;
-    lf Fo = fresnel_dielectric(lf_max(wo.z, LF(0.0f)), p->eta, &cos_t);
+    lf t = 1.0f - fresnel_dielectric(c, p->eta, &cos_t);
+    const li on = p->coat_at > 0;
+    if (lany(on)) {
+        const lf x = c * (float)(ROUGH_COAT_RES - 1);
+        li i = lf_to_li(x);
+        i = i < ROUGH_COAT_RES - 2 ? i : LI(ROUGH_COAT_RES - 2);
+        const lf w = x - li_to_lf(i);
+        const li at = on ? p->coat_at + i : LI(0);
+        const lf v0 = gather_f(p->tables, at), v1 = gather_f(p->tables, on ? at + 1 : LI(0));
+        t = on ? v0 + w * (v1 - v0) : t;
+    }
+    return t;
+}
+
+inline lf rough_plastic_spec_prob(const RoughPlastic* p, lv3 wo) {
+    lf to = rough_plastic_transmittance(p, wo.z);
     lf s = v3_luminance(p->ks), d = v3_luminance(p->rho);
     lf ws = (s + d) > 0.0f ? s / (s + d) : LF(0.0f);
-    lf a = Fo * ws, b = (1.0f - Fo) * (1.0f - ws);
+    lf a = (1.0f - to) * ws, b = to * (1.0f - ws);
     return (a + b) > 0.0f ? a / (a + b) : LF(0.0f);
 }
 
@@ -57,10 +80,8 @@ inline lv3 rough_plastic_eval(const RoughPlastic* p, lv3 wo, lv3 wi) {
     h = v3_scale(h, lf_rsqrt(ok ? hl : LF(1.0f)));
     lf cos_t;
     lf Fh = fresnel_dielectric(v3_dot(wo, h), p->eta, &cos_t);
-    lf Fi = fresnel_dielectric(lf_max(wi.z, LF(0.0f)), p->eta, &cos_t);
-    lf Fo = fresnel_dielectric(lf_max(wo.z, LF(0.0f)), p->eta, &cos_t);
     lf spec = Fh * ggx_D(h, p->ax, p->ay) * ggx_G2_separable(wo, wi, p->ax, p->ay) / (4.0f * wo.z);
-    lf dk = (1.0f - Fi) * (1.0f - Fo) * wi.z * INV_PI_F / (p->eta * p->eta);
+    lf dk = rough_plastic_transmittance(p, wi.z) * rough_plastic_transmittance(p, wo.z) * wi.z * INV_PI_F / (p->eta * p->eta);
     lv3 diff = v3(p->rho.x / (1.0f - p->fdr_int * p->rho.x), p->rho.y / (1.0f - p->fdr_int * p->rho.y),
                   p->rho.z / (1.0f - p->fdr_int * p->rho.z));
     lv3 f = v3_add(v3_scale(p->ks, spec), v3_scale(diff, dk));

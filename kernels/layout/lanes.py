@@ -6,7 +6,7 @@ reads a field for all its lanes with one register permute instead of a gather
 Rows, in order (a field of n components takes n rows): the light record's fields
 (LIGHT_P: triangle p0, point position, sphere centre; LIGHT_E1: triangle p1 - p0,
 sphere radius in the first; LIGHT_E2: p2 - p0; LIGHT_N: the triangle's unit
-normal), the alias table, and the material record's (type, flags, p0, p1, c0, c1, c2).
+normal), the alias table, and the material record's (type, flags, p0, p1, c0, c1, c2, coat).
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ _ROWS = (
     ("MAT_C0", 3),
     ("MAT_C1", 3),
     ("MAT_C2", 3),
+    ("MAT_COAT", 1),
 )
 
 

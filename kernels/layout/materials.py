@@ -21,13 +21,19 @@ textures yet, so their p1 is a parameter, not a texture index):
                     rho' / (1 - F_dr rho') takes (rho; in the linear mode
                     rho / (1 - F_dr + F_dr rho), so that the sum is rho / (1 - F_dr)),
                     c1 = the coat's specular reflectance,
-                    c2 = (alpha_u, alpha_v, F_dr of the coat from inside)
+                    c2 = (alpha_u, alpha_v, R_int: the coat's reflectance from inside),
+                    coat = the float index in the materials buffer of its coat's
+                    transmittance table (worker/rough_coat_transmittance.py: 64 floats,
+                    t(cos) at cos = k / 63, after the maps records; R_int is then the
+                    rough coat's, as Mitsuba's roughplastic), or 0: the smooth coat's
+                    1 - F and F_dr (a roughness_texture)
   gltf_pbr          p0 = metallic, p1 = roughness; c0 = base colour
   phong             p0 = exponent; c0 = kd, c1 = ks, c2 = ambient (the path
                     integrator adds beta * c2 where a path meets it: non-physical)
 
-(The record has room in the triples' fourth words, but a Material with more
-fields costs the classic materials' packets registers: 2 % of the Cornell box.)
+(The record has room in c0's and c1's fourth words, but a Material with more
+fields costs the classic materials' packets registers: 2 % of the Cornell box. `coat`,
+c2's fourth word, is loaded with c1 and c2: for the microfacet-era types only.)
 
 `MATERIAL_MAPS`: the surface maps of a material that has any (flag MAT_FLAG_MAPS):
 one more 64-byte record in the materials buffer after the scene's materials, whose
@@ -81,6 +87,7 @@ MATERIAL = Record(
         Field("c0", "float", 16, 3),
         Field("c1", "float", 32, 3),
         Field("c2", "float", 48, 3),
+        Field("coat", "float", 60, doc="rough_plastic: its coat table's float index in the materials buffer, or 0"),
     ),
     doc="one material",
 )
