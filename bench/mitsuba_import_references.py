@@ -257,9 +257,10 @@ ROUGH = """<scene version="3.0.0">
 </scene>
 """
 
-# The approximated plugins, and roughdielectric: plastic (rough_plastic of alpha 1e-4), roughplastic
-# (clfarm's diffuse term takes the smooth coat's Fresnel transmittance), disk (a 256-triangle fan of its area) and a
-# rough glass sphere, lit by an area light and a constant environment (rough glass under delta lights: ROUGH_GLASS).
+# The approximated plugins, and roughdielectric and roughplastic: plastic (rough_plastic of alpha 1e-4), disk (a
+# 256-triangle fan of its area), a roughplastic (exact since its rough coat's transmittance is tabulated as Mitsuba's:
+# it was the approximation here, ROUGH_PLASTIC holds more) and a rough glass sphere, lit by an area light and a
+# constant environment (rough glass under delta lights: ROUGH_GLASS).
 APPROXIMATED = """<scene version="3.0.0">
     <integrator type="path"><integer name="max_depth" value="8"/></integrator>
     <sensor type="perspective">
@@ -283,6 +284,41 @@ APPROXIMATED = """<scene version="3.0.0">
             <float name="int_ior" value="1.5"/></bsdf></shape>
     <shape type="disk">
         <transform name="to_world"><scale value="0.8"/><rotate x="1" angle="90"/><translate y="3"/></transform>
+        <emitter type="area"><rgb name="radiance" value="10, 9.5, 9"/></emitter>
+    </shape>
+    <emitter type="constant"><rgb name="radiance" value="0.15"/></emitter>
+</scene>
+"""
+
+# roughplastic, exact (worker/rough_coat_transmittance.py tabulates its rough coat as Mitsuba does): the linear and
+# the nonlinear series, three roughnesses, two indices and a tinted coat, GGX (Mitsuba's default is beckmann), on a
+# diffuse floor under a rectangular area light and a constant environment.
+ROUGH_PLASTIC = """<scene version="3.0.0">
+    <integrator type="path"><integer name="max_depth" value="8"/></integrator>
+    <sensor type="perspective">
+        <float name="fov" value="40"/>
+        <transform name="to_world"><lookat origin="0, 1.6, 4.5" target="0, 0.4, 0" up="0, 1, 0"/></transform>
+        <sampler type="independent"><integer name="sample_count" value="64"/></sampler>
+        <film type="hdrfilm"><integer name="width" value="48"/><integer name="height" value="32"/>
+            <rfilter type="box"/></film>
+    </sensor>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="4"/><rotate x="1" angle="-90"/></transform>
+        <bsdf type="diffuse"><rgb name="reflectance" value="0.5, 0.5, 0.5"/></bsdf>
+    </shape>
+    <shape type="sphere"><point name="center" x="-1.2" y="0.5" z="0"/><float name="radius" value="0.5"/>
+        <bsdf type="roughplastic"><string name="distribution" value="ggx"/><float name="alpha" value="0.05"/>
+            <rgb name="diffuse_reflectance" value="0.8, 0.3, 0.1"/></bsdf></shape>
+    <shape type="sphere"><point name="center" x="0" y="0.5" z="0.3"/><float name="radius" value="0.5"/>
+        <bsdf type="roughplastic"><string name="distribution" value="ggx"/><float name="alpha" value="0.3"/>
+            <float name="int_ior" value="1.7"/><boolean name="nonlinear" value="true"/>
+            <rgb name="diffuse_reflectance" value="0.2, 0.7, 0.3"/></bsdf></shape>
+    <shape type="sphere"><point name="center" x="1.2" y="0.5" z="0"/><float name="radius" value="0.5"/>
+        <bsdf type="roughplastic"><string name="distribution" value="ggx"/><float name="alpha" value="0.6"/>
+            <rgb name="specular_reflectance" value="0.8, 0.8, 0.6"/>
+            <rgb name="diffuse_reflectance" value="0.1, 0.3, 0.9"/></bsdf></shape>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="0.7"/><rotate x="1" angle="90"/><translate y="3"/></transform>
         <emitter type="area"><rgb name="radiance" value="10, 9.5, 9"/></emitter>
     </shape>
     <emitter type="constant"><rgb name="radiance" value="0.15"/></emitter>
@@ -439,6 +475,7 @@ def write_scenes() -> None:
     (FOLDER / "wrap.xml").write_text(wrap_xml())
     (FOLDER / "normalmap.xml").write_text(NORMALMAP)
     (FOLDER / "approximated.xml").write_text(APPROXIMATED)
+    (FOLDER / "rough_plastic.xml").write_text(ROUGH_PLASTIC)
     (FOLDER / "rough_glass.xml").write_text(ROUGH_GLASS)
     (FOLDER / "textured.xml").write_text(TEXTURED)
     (FOLDER / "metals.xml").write_text(METALS)

@@ -285,7 +285,10 @@ def test_surface_maps_map_field_for_field(tmp_path):
     mask = {"type": "image", "file": "mask.png", "scale": [1.0, 1.0], "colorspace": "linear", "filter": "bilinear"}
     assert m["mk"] == {"type": "diffuse", "reflectance": [0.5] * 3, "two_sided": False, "opacity": mask, "alpha_cutoff": 0.5}
     assert m["clear"] == {"type": "diffuse", "reflectance": [0.5] * 3, "two_sided": False, "opacity": CUT_OUT}
-    w = "\n".join(r.warnings)
+    # the roughplastic's textured alpha keeps the smooth coat's transmittance (Mitsuba's roughplastic tabulates a scalar alpha's)
+    coat = [x for x in r.warnings if "smooth coat's Fresnel transmittance" in x]
+    assert len(coat) == 1 and "line 4" in coat[0]
+    w = "\n".join(x for x in r.warnings if x not in coat)
     assert "opacity cut out below 0.5" in w and "a constant opacity 0.3: rendered cut out" in w and "tangent frame" in w
     assert "textured" not in w and "dropped" not in w
     validate_scene(r.scene)

@@ -147,7 +147,7 @@ __kernel void ggx_terms_k(float4 wo, float ax, float ay, int n, __global const f
 
 N = 1_000_000
 # every chi-square test in this file and the suite's others share the Šidák correction
-N_CHI2_HERE = 40
+N_CHI2_HERE = 42  # BSDFS and VNDF
 ALPHA = corrected_alpha(n_tests=N_TESTS + N_CHI2_HERE)
 
 COND_IOR, COND_F82, DIELECTRIC, PLASTIC, GLTF, THIN = range(6)

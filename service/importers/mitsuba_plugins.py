@@ -323,6 +323,14 @@ def _plastic(obj: Obj, ctx: Context, smooth: bool) -> dict:
             ctx.warn(obj, f"alpha below 1e-4 raised to {ALPHA_MIN:g}")
         else:
             rough = given
+        if "roughness_texture" in rough and not isinstance(kd, dict):
+            ctx.warn(
+                obj,
+                "a textured alpha (Mitsuba's roughplastic takes a scalar one): the diffuse base is lit through the smooth "
+                "coat's Fresnel transmittance, not the rough coat's tabulated one",
+            )
+        elif "alpha_u" in rough:
+            ctx.warn(obj, "anisotropic (Mitsuba's roughplastic refuses it): the diffuse base is lit through the isotropic coat of alpha sqrt(alpha_u alpha_v)")
     if isinstance(kd, dict):
         if "roughness_texture" in rough:
             ctx.warn(obj, "a textured alpha beside a textured diffuse_reflectance: the blinn_phong stand-in takes alpha 0.1")
@@ -378,14 +386,8 @@ def bsdf(obj: Obj, ctx: Context) -> dict:
     if t == "thindielectric":
         return _thin_dielectric(obj, ctx)
     if t in ("plastic", "roughplastic"):
-        if t == "roughplastic":
-            # kernels/bsdfs/rough_plastic.cl: measured 0.5-1.7 % brighter than Mitsuba 3.9.1 at alpha 0.1
-            # (tests/data/import/mitsuba/approximated.xml), the more the brighter the base
-            ctx.warn(
-                obj,
-                "the diffuse base is lit through the smooth coat's Fresnel transmittance, where Mitsuba integrates "
-                "the rough coat's (a little brighter in clfarm)",
-            )
+        # a scalar-alpha roughplastic is exact: worker/rough_coat_transmittance.py tabulates its rough coat as Mitsuba
+        # does (tests/data/import/mitsuba/rough_plastic.xml); a textured alpha: _plastic's warning
         return _plastic(obj, ctx, smooth=t == "plastic")
     if t == "normalmap":
         return mitsuba_maps.normal_map(obj, bsdf(_nested(obj), ctx), ctx, texture)
