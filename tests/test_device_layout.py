@@ -164,7 +164,7 @@ def test_the_contract_holds_no_device_codes():
 
 def test_lane_table_rows_cover_the_records():
     rows = lanes.ROWS
-    assert rows["LANE_TABLE_ROWS"] - rows["LT_MAT"] == 13  # type, flags, p0, p1, c0, c1, c2
+    assert rows["LANE_TABLE_ROWS"] - rows["LT_MAT"] == 14  # type, flags, p0, p1, c0, c1, c2, coat
     assert rows["LT_ALIAS_KEEP"] - rows["LT_LIGHT_TYPE"] == 20
 
 

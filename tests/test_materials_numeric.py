@@ -1,9 +1,10 @@
 """The microfacet materials whose models differ from Mitsuba's on purpose, against a numeric reference.
 
-glTF's metallic-roughness model is not Mitsuba's principled BSDF; our rough
-plastic keeps the smooth coat's Fresnel transmittance where Mitsuba's
-roughplastic tabulates the rough coat's; Mitsuba has no F82-tint conductor. So
-these are rendered against an independent closed form instead: a ball under a
+glTF's metallic-roughness model is not Mitsuba's principled BSDF; Mitsuba has no
+F82-tint conductor; the rough plastic (Mitsuba's roughplastic, compared with
+Mitsuba itself in tests/test_rough_coat.py) is here for the render pipeline's
+part: the record, the coat table in the materials buffer, the kernel's lerp. So
+these are rendered against a closed form instead: a ball under a
 constant environment of radiance 1 and nothing else. Light leaving a convex
 reflector never meets it again, so each pixel is the mean, over the pixel, of the
 ball's directional albedo a(μo) = ∫ f(wo, wi) cos θi dωi at the viewing angle
@@ -19,14 +20,13 @@ back of a one-sided material is black.
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 import pytest
 
 from service.scene import validate_scene
 from tests.image_blocks import assert_blocks_agree, assert_means_agree, blocks
 from worker.render import render_frame
+from worker.rough_coat_transmittance import lerp_table, rough_coat
 
 SIZE, FOV, EYE, RADIUS = 64, 40.0, np.array([0.0, 0.6, 3.4]), 1.0
 SPP = 256
@@ -79,20 +79,15 @@ def brdf_gltf(m, mu_o, wi_z, woh, h_z):
     return (1 - F) * base * (1 - metal) / np.pi + F * spec[..., None]
 
 
-@functools.lru_cache
-def diffuse_fresnel(eta: float, n: int = 200000) -> float:
-    """F_dr = 2 ∫ F(μ) μ dμ by the midpoint rule."""
-    mu = (np.arange(n) + 0.5) / n
-    return float(np.mean(fresnel_dielectric(mu, eta) * 2 * mu))
-
-
 def brdf_plastic(m, mu_o, wi_z, woh, h_z):
-    """Mitsuba's plastic (nonlinear = false) with a GGX coat: F D G1 G1 / (4 cos cos) + ρ/(1 - F_dr) (1 - F_i)(1 - F_o) / (π η²)."""
+    """Mitsuba's roughplastic (nonlinear = false, GGX): F D G1 G1 / (4 cos cos) + ρ/(1 - R_int) t(μi) t(μo) / (π η²),
+    t the rough coat's transmittance table interpolated linearly and R_int its internal reflectance
+    (worker/rough_coat_transmittance.py, tested against an independent quadrature and Mitsuba in tests/test_rough_coat.py)."""
     rho, eta, a = np.array(m["diffuse_reflectance"]), m["ior"], m["alpha"]
-    fdr_int = diffuse_fresnel(1 / eta)  # the coat seen from inside
+    coat = rough_coat("ggx", a, eta)
     spec = fresnel_dielectric(woh, eta) * ggx_D(h_z, a) * smith_G1(mu_o, a) * smith_G1(wi_z, a) / (4 * mu_o * wi_z)
-    diff = (1 - fresnel_dielectric(wi_z, eta)) * (1 - fresnel_dielectric(mu_o, eta)) / (np.pi * eta**2)
-    return spec[..., None] + diff[..., None] * rho / (1 - fdr_int)
+    diff = lerp_table(coat.table, wi_z) * lerp_table(coat.table, np.full_like(wi_z, mu_o)) / (np.pi * eta**2)
+    return spec[..., None] + diff[..., None] * rho / (1 - coat.internal_reflectance)
 
 
 def brdf_f82(m, mu_o, wi_z, woh, h_z):
