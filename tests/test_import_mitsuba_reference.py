@@ -6,11 +6,12 @@ hold every plugin docs/import.md calls supported: sensors perspective (cornell_b
 glass, textured, wrap, normalmap), thinlens (rough), orthographic (ortho_envmap); rfilters box,
 tent, gaussian, mitchell (rough), catmullrom (ortho_envmap); shapes rectangle, cube, sphere,
 obj, ply; BSDFs diffuse one- and two-sided, conductor (presets, eta/k, the default mirror),
-roughconductor, roughplastic, roughdielectric, thindielectric (rough), dielectric (glass),
+roughconductor, roughdielectric, thindielectric (rough), dielectric (glass), roughplastic
+(rough_plastic: linear and nonlinear, three roughnesses, a tinted coat; and approximated),
 roughdielectric under point, spot and directional emitters (rough_glass),
-normalmap (normalmap: approximated, its warning expected); the approximated plastic,
-roughplastic and disk and the roughdielectric (approximated: bounds of their own, under an area
-light and an environment, see below); textures bitmap (textured; wrap:
+normalmap (normalmap: approximated, its warning expected); the approximated plastic
+and disk beside a roughplastic and a roughdielectric (approximated: bounds of their own, under an
+area light and an environment, see below); textures bitmap (textured; wrap:
 repeat / mirror / clamp under a to_uv scale and translation, nearest and bilinear) and
 checkerboard; emitters area, point, constant, spot and directional (rough), envmap
 (ortho_envmap); and Mitsuba's own ``cornell_box``. The references are stored, so nothing here
@@ -48,9 +49,11 @@ SCENES = {
     "approximated": (256, ["smooth coat rendered as a GGX coat", "256-triangle fan"]),
     "rough_plastic": (256, []),
 }
-# The approximated scene's bounds: what its approximations measured against Mitsuba (docs/import.md:
-# means 1.008 / 1.011 / 1.017, the rough plastic's diffuse base), with the noise of 256 spp on top.
-APPROXIMATED_BOUNDS = {"means_rtol": 0.025, "blocks_mean": 0.02, "blocks_max": 0.08}
+# The approximated scene's bounds: what its approximations measured against Mitsuba (docs/import.md: means
+# 0.996 / 0.998 / 0.999 at 1024 spp, 1.0006 / 1.0027 / 1.0026 at 256, blocks 0.0042 / 0.0142 at 256: the plastic's
+# GGX coat of alpha 1e-4, whose internal reflectance is Mitsuba's roughplastic's, 0.579 where its plastic's is
+# 0.591, darkens that sphere ~3 %), with the noise of 256 spp on top.
+APPROXIMATED_BOUNDS = {"means_rtol": 0.01, "blocks_mean": 0.01, "blocks_max": 0.04}
 EXACT_BOUNDS = {"means_rtol": 5e-3, "blocks_mean": 0.005, "blocks_max": 0.04}
 
 

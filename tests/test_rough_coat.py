@@ -146,7 +146,8 @@ def test_diffuse_term_is_mitsubas(distribution, nonlinear):
             "type": "roughplastic",
             "distribution": distribution,
             "alpha": alpha,
-            "int_ior": eta, "ext_ior": 1.0,
+            "int_ior": eta,
+            "ext_ior": 1.0,
             "nonlinear": nonlinear,
             "diffuse_reflectance": {"type": "rgb", "value": rho.tolist()},
         }
@@ -166,9 +167,8 @@ def test_diffuse_term_is_mitsubas(distribution, nonlinear):
 def test_kernel_is_mitsubas_roughplastic(prog, nonlinear, rho):
     mi = _mitsuba()
     alpha, eta = 0.3, 1.5
-    bsdf = mi.load_dict(
-        {"type": "roughplastic", "distribution": "ggx", "alpha": alpha, "int_ior": eta, "ext_ior": 1.0, "nonlinear": nonlinear, "diffuse_reflectance": {"type": "rgb", "value": list(rho)}}
-    )
+    plugin = {"type": "roughplastic", "distribution": "ggx", "alpha": alpha, "int_ior": eta, "ext_ior": 1.0, "nonlinear": nonlinear}
+    bsdf = mi.load_dict({**plugin, "diffuse_reflectance": {"type": "rgb", "value": list(rho)}})
     R = rough_coat("ggx", alpha, eta).internal_reflectance
     r = np.asarray(rho)
     series = r if nonlinear else r / (1 - R + R * r)  # the albedo the kernel's series takes (worker/scene_compile.py)

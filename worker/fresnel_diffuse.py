@@ -4,7 +4,9 @@ F_dr(eta) = ∫ F(cos θ; eta) 2 cos θ d(cos θ) over [0, 1]: the fraction of
 uniformly diffuse (cosine-distributed) light that the interface reflects, with
 eta = n_t / n_i from the side the light arrives on. The plastic's base sees its
 coat from inside, so kernels/bsdfs/rough_plastic.cl takes F_dr(1 / eta) as
-``fdr_int`` (Mitsuba's ``m_fdr_int``). Computed once per material on the host by
+``fdr_int`` (Mitsuba's plastic's ``m_fdr_int``) where its coat has no table (a
+roughness_texture; a scalar alpha's coat takes worker/rough_coat_transmittance.py's
+internal reflectance instead). Computed once per material on the host by
 Gauss-Legendre quadrature, split at the critical angle where total internal
 reflection makes F = 1; the substitution μ = μc + (1 − μc) s² takes out the
 square-root edge of F at the critical angle (float64, accurate to ~1e-12).

@@ -50,9 +50,9 @@ from .bvh.ellipsoids import Ellipsoids, MovingSpheres
 from .bvh.moving_triangles import MovingTriangles
 from .fresnel_diffuse import diffuse_fresnel_reflectance
 from .geometry import find_parallelograms
+from .motion_blur import Ends, camera_motion, moving_spheres, moving_triangles, shutter_ends
 from .rough_coat_transmittance import RES as ROUGH_COAT_RES
 from .rough_coat_transmittance import RoughCoat, rough_plastic_coat
-from .motion_blur import Ends, camera_motion, moving_spheres, moving_triangles, shutter_ends
 from .surface_maps import link_maps, maps_record, needs_tangents
 from .tangents import transform_tangents, vertex_tangents
 from .tessellation import needs_tessellation, tessellate_shape

@@ -1,28 +1,32 @@
 // Rough plastic: a Lambertian base of albedo rho under a rough dielectric coat
-// of index eta (relative to the outside), the model of Mitsuba 3's `plastic`
-// with the coat made rough (Mitsuba's `roughplastic`; Weidlich & Wilkie 2007,
-// "Arbitrarily Layered Micro-Facet Surfaces"):
+// of index eta (relative to the outside), Mitsuba 3's `roughplastic` (Weidlich &
+// Wilkie 2007, "Arbitrarily Layered Micro-Facet Surfaces"):
 //
 //   f = ks F(wo.h) D(h) G2(wo, wi) / (4 wo.z wi.z)                              specular (GGX, microfacet.cl;
 //                                                                                G2 = G1(wo) G1(wi) as Mitsuba's roughplastic)
-//     + rho (1 - F(wi.z)) (1 - F(wo.z)) / (pi eta^2 (1 - F_dr rho))             diffuse
+//     + rho t(wi.z) t(wo.z) / (pi eta^2 (1 - R_int rho))                        diffuse
 //
 // F = F_dielectric(., eta) (fresnel.cl). The diffuse term: light enters through
-// the smooth-interface transmittance 1 - F(wi.z), scatters in the base, bounces
-// between base and coat (the series sum 1 / (1 - F_dr rho), F_dr = the coat's
-// diffuse reflectance seen from inside, fdr_int: worker/fresnel_diffuse.py
-// computes it for 1/eta), and leaves through 1 - F(wo.z), its radiance scaled by
-// 1/eta^2 (Mitsuba's plastic with nonlinear = true: the physical series; its
-// default nonlinear = false divides by 1 - F_dr instead, keeping the albedo
-// linear in rho). Where Mitsuba's roughplastic
-// uses the rough coat's tabulated transmittance in place of 1 - F, this model
-// keeps the smooth Fresnel (as Mitsuba's `plastic` and pbrt-v3's approximation do):
-// a deliberate difference, small at low roughness.
+// the rough coat's transmittance t(wi.z), scatters in the base, bounces between
+// base and coat (the series sum 1 / (1 - R_int rho), R_int = the coat's
+// reflectance of diffuse light from inside, fdr_int), and leaves through t(wo.z),
+// its radiance scaled by 1/eta^2 (nonlinear = true: the physical series; Mitsuba's
+// default nonlinear = false divides by 1 - R_int instead, keeping the albedo linear
+// in rho: the host maps rho so, kernels/layout/materials.py). t is the coat's table
+// (worker/rough_coat_transmittance.py: the rough interface's single-scattering
+// transmittance at cos = k / 63, Mitsuba's quadrature), interpolated linearly as
+// Mitsuba's lerp_gather, and R_int its mean of the rough reflectance from inside,
+// as Mitsuba's m_external_transmittance and m_internal_reflectance. A coat without
+// a table (a roughness_texture: its alpha varies over the surface, where Mitsuba's
+// roughplastic takes a scalar) takes the smooth interface's t = 1 - F and R_int =
+// F_dr(1/eta) (worker/fresnel_diffuse.py), Mitsuba's `plastic`'s model.
 //
 // Sampling picks the specular lobe with probability
-//   p_s = F(wo.z) w_s / (F(wo.z) w_s + (1 - F(wo.z)) (1 - w_s)),  w_s = lum(ks) / (lum(ks) + lum(rho))
-// (Mitsuba's specular sampling weight), draws visible normals for it and the
-// cosine hemisphere otherwise; pdf is the mixture p_s pdf_spec + (1 - p_s) cos/pi.
+//   p_s = (1 - t(wo.z)) w_s / ((1 - t(wo.z)) w_s + t(wo.z) (1 - w_s)),  w_s = lum(ks) / (lum(ks) + lum(rho))
+// (Mitsuba's specular sampling weight, with luminances where Mitsuba takes channel
+// means: the same for grey albedos, a variance difference only), draws visible
+// normals for it and the cosine hemisphere otherwise; pdf is the mixture
+// p_s pdf_spec + (1 - p_s) cos/pi.
 //
 // Included by bsdfs/bsdf.cl (after BsdfSample); lane-generic, local frame, wo.z > 0.
 #ifndef BSDFS_ROUGH_PLASTIC_CL

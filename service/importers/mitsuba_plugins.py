@@ -330,7 +330,11 @@ def _plastic(obj: Obj, ctx: Context, smooth: bool) -> dict:
                 "coat's Fresnel transmittance, not the rough coat's tabulated one",
             )
         elif "alpha_u" in rough:
-            ctx.warn(obj, "anisotropic (Mitsuba's roughplastic refuses it): the diffuse base is lit through the isotropic coat of alpha sqrt(alpha_u alpha_v)")
+            ctx.warn(
+                obj,
+                "anisotropic (Mitsuba's roughplastic refuses it): the diffuse base is lit through the isotropic coat of "
+                "alpha sqrt(alpha_u alpha_v)",
+            )
     if isinstance(kd, dict):
         if "roughness_texture" in rough:
             ctx.warn(obj, "a textured alpha beside a textured diffuse_reflectance: the blinn_phong stand-in takes alpha 0.1")

@@ -23,7 +23,10 @@
 * ``rough_dielectric`` GGX reflection and refraction (Walter et al. 2007).
 * ``thin_dielectric``  a smooth pane of negligible thickness (a window): reflects, or passes
                    straight through; both lobes are deltas.
-* ``rough_plastic``    a Lambertian base under a GGX-rough dielectric coat.
+* ``rough_plastic``    a Lambertian base under a GGX-rough dielectric coat: Mitsuba 3's
+                   roughplastic, the base lit through the rough coat's tabulated
+                   transmittance (worker/rough_coat_transmittance.py; with a
+                   roughness_texture, the smooth coat's 1 − F).
 * ``gltf_pbr``     glTF 2.0's metallic-roughness model (base colour, metallic, roughness,
                    F0 = 0.04 for the dielectric part).
 * ``two_sided``    a wrapper: its ``bsdf`` (rough_conductor, rough_plastic or gltf_pbr) shaded
@@ -372,7 +375,11 @@ class ThinDielectric(SurfaceMaps):
 
 class RoughPlastic(MicrofacetRoughness):
     type: Literal["rough_plastic"] = Field(
-        default="rough_plastic", description="`rough_plastic`: a Lambertian base under a GGX-rough dielectric coat"
+        default="rough_plastic",
+        description="`rough_plastic`: a Lambertian base under a GGX-rough dielectric coat, Mitsuba 3's roughplastic: the base is lit "
+        "through the rough coat's transmittance, tabulated over the angle, and its interreflections take the coat's internal "
+        "reflectance (with a roughness_texture: the smooth coat's Fresnel transmittance and diffuse reflectance; anisotropic: "
+        "the coat's table is the isotropic one of alpha sqrt(alpha_u alpha_v))",
     )
     diffuse_reflectance: Albedo = Field(default=(0.5, 0.5, 0.5), description="linear-RGB albedo of the base")
     specular_reflectance: Albedo = Field(default=(1.0, 1.0, 1.0), description="linear-RGB factor on the coat's reflection")
@@ -381,8 +388,8 @@ class RoughPlastic(MicrofacetRoughness):
     ext_ior: float | None = Field(default=None, ge=1.0, le=10.0, description="the exterior index (Mitsuba's ext_ior; default 1)")
     nonlinear: bool = Field(
         default=False,
-        description="true: the base-coat interreflections as the physical series rho / (1 - F_dr rho) (saturates colours); "
-        "false (Mitsuba's default): rho / (1 - F_dr), linear in the albedo",
+        description="true: the base-coat interreflections as the physical series rho / (1 - R_int rho) (saturates colours); "
+        "false (Mitsuba's default): rho / (1 - R_int), linear in the albedo (R_int: the coat's reflectance from inside)",
     )
 
     @model_validator(mode="after")
