@@ -81,9 +81,9 @@ def test_mitsuba_rough_bsdfs_map_field_for_field(tmp_path):
         "type": "two_sided",
         "bsdf": {"type": "rough_conductor", "alpha": 0.1, "material": "Ag", "specular_reflectance": [1.0, 1.0, 1.0]},
     }
-    # ggx given: exact, no other warning but the rough plastic's smooth-coat transmittance (approximated)
-    assert all("anisotropic" in x or "no sensor" in x or "smooth coat's Fresnel transmittance" in x for x in r.warnings)
-    assert any('id="plastic"' in x and "smooth coat's Fresnel transmittance" in x for x in r.warnings)
+    # ggx given: exact, no other warning (the scalar-alpha rough plastic is exact: its coat tabulated as Mitsuba's)
+    assert all("anisotropic" in x or "no sensor" in x for x in r.warnings)
+    assert not any('id="plastic"' in x for x in r.warnings)
     assert any("anisotropic" in x and 'id="etak"' in x for x in r.warnings)
     validate_scene(r.scene)
 

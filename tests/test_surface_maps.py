@@ -223,20 +223,25 @@ def test_the_geometry_cores_queries_skip_cut_out_hits():
 def test_a_constant_roughness_texture_is_that_roughness():
     balls = [{"type": "sphere", "center": [x, 0.5, 0], "radius": 0.45, "material": m} for x, m in ((-1.0, "a"), (0.0, "b"), (1.0, "c"))]
 
-    def picture(rough: dict):
+    def picture(rough: dict, plastic_rough: dict):
         d = scene(balls, lights=[sun(30.0), {"type": "environment", "radiance": 0.3}], width=32, height=16, spp=4, max_depth=4)
         d["camera"] = {"eye": [0, 0.8, 4], "target": [0, 0.5, 0], "up": [0, 1, 0], "fov": 40}
         d["materials"] = {
             "a": {"type": "rough_conductor", "material": "Cu", **rough},
-            "b": {"type": "rough_plastic", "diffuse_reflectance": [0.6, 0.2, 0.1], **rough},
+            "b": {"type": "rough_plastic", "diffuse_reflectance": [0.6, 0.2, 0.1], **plastic_rough},
             "c": {"type": "rough_dielectric", "ior": 1.5, **rough},
         }
         return render(d)
 
-    plain = picture({"roughness": 0.5})
-    textured = picture({"roughness_texture": constant((0.5, 0.5, 0.5))})
+    tex = {"roughness_texture": constant((0.5, 0.5, 0.5))}
+    # the rough plastic textured in both: a scalar roughness gives its base the rough coat's tabulated
+    # transmittance, a texture the smooth coat's 1 - F (worker/rough_coat_transmittance.py), so the two differ
+    plain = picture({"roughness": 0.5}, tex)
+    textured = picture(tex, tex)
     assert plain[..., :3].mean() > 0.05
     np.testing.assert_allclose(textured, plain, rtol=1e-4, atol=1e-5)
+    coated = picture({"roughness": 0.5}, {"roughness": 0.5})
+    assert not np.allclose(coated, plain, rtol=1e-3)  # the plastic's coat table is in use
 
 
 def test_a_metallic_roughness_texture_halves_equal_metallic_0_and_1():
