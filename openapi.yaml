@@ -7414,7 +7414,10 @@ components:
         type:
           const: rough_plastic
           default: rough_plastic
-          description: '`rough_plastic`: a Lambertian base under a GGX-rough dielectric coat'
+          description: '`rough_plastic`: a Lambertian base under a GGX-rough dielectric coat, Mitsuba 3''s roughplastic: the
+            base is lit through the rough coat''s transmittance, tabulated over the angle, and its interreflections take the
+            coat''s internal reflectance (with a roughness_texture: the smooth coat''s Fresnel transmittance and diffuse reflectance;
+            anisotropic: the coat''s table is the isotropic one of alpha sqrt(alpha_u alpha_v))'
           title: Type
           type: string
         diffuse_reflectance:
@@ -7517,8 +7520,8 @@ components:
           title: Ext Ior
         nonlinear:
           default: false
-          description: 'true: the base-coat interreflections as the physical series rho / (1 - F_dr rho) (saturates colours);
-            false (Mitsuba''s default): rho / (1 - F_dr), linear in the albedo'
+          description: 'true: the base-coat interreflections as the physical series rho / (1 - R_int rho) (saturates colours);
+            false (Mitsuba''s default): rho / (1 - R_int), linear in the albedo (R_int: the coat''s reflectance from inside)'
           title: Nonlinear
           type: boolean
       title: RoughPlastic

@@ -6,12 +6,13 @@ hold every plugin docs/import.md calls supported: sensors perspective (cornell_b
 glass, textured, wrap, normalmap), thinlens (rough), orthographic (ortho_envmap); rfilters box,
 tent, gaussian, mitchell (rough), catmullrom (ortho_envmap); shapes rectangle, cube, sphere,
 obj, ply; BSDFs diffuse one- and two-sided, conductor (presets, eta/k, the default mirror),
-roughconductor, roughplastic, roughdielectric, thindielectric (rough), dielectric (glass),
+roughconductor, roughdielectric, thindielectric (rough), dielectric (glass), roughplastic
+(rough_plastic: linear and nonlinear, three roughnesses, a tinted coat; and approximated),
 plastic (plastic: Mitsuba's default and nonlinear, a tinted coat, a bitmap and a twosided
 checkerboard diffuse_reflectance; its reference at 4096 spp),
 roughdielectric under point, spot and directional emitters (rough_glass),
-normalmap (normalmap: approximated, its warning expected); the approximated
-roughplastic and disk and the roughdielectric (approximated: bounds of their own, under an area
+normalmap (normalmap: approximated, its warning expected); the approximated disk beside a
+plastic, a roughplastic and a roughdielectric (approximated: bounds of their own, under an area
 light and an environment, see below); textures bitmap (textured; wrap:
 repeat / mirror / clamp under a to_uv scale and translation, nearest and bilinear) and
 checkerboard; emitters area, point, constant, spot and directional (rough), envmap
@@ -48,11 +49,13 @@ SCENES = {
     "wrap": (64, []),
     "normalmap": (128, ["the tangent frame"]),
     "plastic": (384, []),
-    "approximated": (256, ["smooth coat's Fresnel transmittance", "256-triangle fan"]),
+    "approximated": (256, ["256-triangle fan"]),
+    "rough_plastic": (256, []),
 }
-# The approximated scene's bounds: what its approximations measured against Mitsuba (docs/import.md:
-# means 1.008 / 1.011 / 1.017, the rough plastic's diffuse base), with the noise of 256 spp on top.
-APPROXIMATED_BOUNDS = {"means_rtol": 0.025, "blocks_mean": 0.02, "blocks_max": 0.08}
+# The approximated scene's bounds: what its approximations measured against Mitsuba (docs/import.md: means
+# 1.0006 / 1.0027 / 1.0026 at 256 spp, blocks 0.0042 / 0.0142, with the plastic then a GGX coat of alpha 1e-4, exact
+# now), with the noise of 256 spp on top.
+APPROXIMATED_BOUNDS = {"means_rtol": 0.01, "blocks_mean": 0.01, "blocks_max": 0.04}
 EXACT_BOUNDS = {"means_rtol": 5e-3, "blocks_mean": 0.005, "blocks_max": 0.04}
 
 

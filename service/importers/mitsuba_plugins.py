@@ -315,17 +315,24 @@ def _plastic(obj: Obj, ctx: Context) -> dict:
 
 
 def _rough_plastic(obj: Obj, ctx: Context) -> dict:
-    # kernels/bsdfs/rough_plastic.cl: measured 0.5-1.7 % brighter than Mitsuba 3.9.1 at alpha 0.1
-    # (tests/data/import/mitsuba/approximated.xml), the more the brighter the base
-    ctx.warn(
-        obj,
-        "the diffuse base is lit through the smooth coat's Fresnel transmittance, where Mitsuba integrates "
-        "the rough coat's (a little brighter in clfarm)",
-    )
+    """Mitsuba's roughplastic: clfarm's rough_plastic, exact for a scalar alpha (worker/rough_coat_transmittance.py
+    tabulates the rough coat as Mitsuba does; tests/data/import/mitsuba/rough_plastic.xml)."""
     rough = _roughness(obj, ctx)
     if rough is None:
         ctx.warn(obj, "alpha below 1e-4: rendered as the smooth plastic")
         return _plastic(obj, ctx)
+    if "roughness_texture" in rough:
+        ctx.warn(
+            obj,
+            "a textured alpha (Mitsuba's roughplastic takes a scalar one): the diffuse base is lit through the smooth "
+            "coat's Fresnel transmittance, not the rough coat's tabulated one",
+        )
+    elif "alpha_u" in rough:
+        ctx.warn(
+            obj,
+            "anisotropic (Mitsuba's roughplastic refuses it): the diffuse base is lit through the isotropic coat of "
+            "alpha sqrt(alpha_u alpha_v)",
+        )
     return {**_plastic(obj, ctx), "type": "rough_plastic", **rough}
 
 
