@@ -98,7 +98,7 @@ class SceneRenderer:
         def start_geometry(g: GeometryInput) -> None:
             step("bvh", 1, len(PREPARE_STEPS))
             cache = geometry_cache
-            if g.alpha_masks.size or len(g.ellipsoids) or len(g.moving_spheres) or len(g.moving_triangles):  # (records per frame)
+            if g.alpha_masks.size or len(g.ellipsoids) or len(g.moving_spheres) or len(g.moving_triangles) or len(g.disks):  # (records)
                 cache = None
             key = geometry_key(g.triangles, g.spheres, g.parallelograms) if cache is not None else ""
             cached = cache.lookup(key) if cache is not None else None
@@ -115,6 +115,7 @@ class SceneRenderer:
                     ellipsoids=g.ellipsoids,
                     moving_spheres=g.moving_spheres,
                     moving_triangles=g.moving_triangles,
+                    disks=g.disks,
                 )
 
         try:

@@ -40,12 +40,13 @@ from service.scene.materials import (
     TwoSided,
 )
 from service.scene.meshfile import load_mesh
-from service.scene.shapes import Box, Mesh, Quad, Rectangle, Sphere, Terrain
+from service.scene.shapes import Box, Disk, Mesh, Quad, Rectangle, Sphere, Terrain
 from service.scene.terrainfile import load_points
 from service.scene.transforms import transform_normals, transform_points
 
 from .alpha_masks import alpha_mask_buffer
 from .assets import AssetSource
+from .bvh.disks import Disks
 from .bvh.ellipsoids import Ellipsoids, MovingSpheres
 from .bvh.moving_triangles import MovingTriangles
 from .fresnel_diffuse import diffuse_fresnel_reflectance
@@ -59,8 +60,8 @@ from .texture_atlas import TextureAtlas
 from .zero_copy import aligned_empty, aligned_zeros
 
 # The device codes and records (kernels/layout/): the contract names types, the worker codes them.
-LIGHT_TRIANGLE, LIGHT_SPHERE, LIGHT_POINT, LIGHT_ENVIRONMENT, LIGHT_SPOT, LIGHT_DIRECTIONAL = (
-    lights.TYPES[f"LIGHT_{t}"] for t in ("TRIANGLE", "SPHERE", "POINT", "ENVIRONMENT", "SPOT", "DIRECTIONAL")
+LIGHT_TRIANGLE, LIGHT_SPHERE, LIGHT_POINT, LIGHT_ENVIRONMENT, LIGHT_SPOT, LIGHT_DIRECTIONAL, LIGHT_DISK = (
+    lights.TYPES[f"LIGHT_{t}"] for t in ("TRIANGLE", "SPHERE", "POINT", "ENVIRONMENT", "SPOT", "DIRECTIONAL", "DISK")
 )
 CAMERA_CODES = cameras.TYPES.values
 PRIM_FLAG_EMIT_TWO_SIDED, PRIM_FLAG_FLIPPED, PRIM_FLAG_TEXTURED = (
@@ -68,6 +69,7 @@ PRIM_FLAG_EMIT_TWO_SIDED, PRIM_FLAG_FLIPPED, PRIM_FLAG_TEXTURED = (
 )
 PRIM_FLAG_ELLIPSOID = scene_records.PRIM_FLAGS["PRIM_FLAG_ELLIPSOID"]
 PRIM_FLAG_VERTEX_COLOR = scene_records.PRIM_FLAGS["PRIM_FLAG_VERTEX_COLOR"]
+PRIM_FLAG_DISK = scene_records.PRIM_FLAGS["PRIM_FLAG_DISK"]
 MAT_FLAG_TWO_SIDED = materials.FLAGS["MAT_FLAG_TWO_SIDED"]
 MAT_FLAG_F82 = materials.FLAGS["MAT_FLAG_F82"]
 MATERIAL_CODES = materials.MATERIAL_CODES
@@ -149,6 +151,8 @@ class CompiledScene:
     # the triangles that move while the shutter is open, and their ends (worker/motion_blur.py): GeometryBuffers.build's
     # `moving_triangles`
     moving_triangles: MovingTriangles = field(default_factory=MovingTriangles.none)
+    # the disks (worker/bvh/disks.py): their bounding squares' triangles, centres and half-axes: GeometryBuffers.build's `disks`
+    disks: Disks = field(default_factory=Disks.none)
 
     @property
     def n_lights(self) -> int:
@@ -283,7 +287,7 @@ def lane_tables(
         t[LT_LIGHT_LE : LT_LIGHT_LE + 3, :n] = rec["le"].T
         t[LT_LIGHT_AREA, :n] = rec["area"]
         t[LT_LIGHT_P : LT_LIGHT_P + 3, :n] = rec["position"].T
-        tri = rec["type"] == LIGHT_TRIANGLE
+        tri = np.isin(rec["type"], (LIGHT_TRIANGLE, LIGHT_DISK))  # a disk's: its triangle A's (light.cl: light_disk_point)
         if tri.any():
             v = triangles[rec["index"][tri].astype(np.int64)].astype(np.float64)
             e1, e2 = v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]
@@ -408,6 +412,30 @@ def _shape_mesh(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarray, n
     raise TypeError(type(shape))
 
 
+# A disk's bounding square as triangles A = (c - a - b, c + a - b, c + a + b), B = (c - a - b, c + a + b, c - a + b)
+# (worker/bvh/disks.py), each corner's (u, v) its local (x, y); turned over (flip_normals, or a mirroring transform):
+# a and b exchange roles (the square mirrored about its diagonal), which turns the winding and keeps the (x, y).
+_DISK_XY = np.array([[(-1, -1), (1, -1), (1, 1)], [(-1, -1), (1, 1), (-1, 1)]], np.float64)
+
+
+def _disk_square(shape: Disk) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """(the two triangles (2, 3, 3) float32 world space, their corners' (u, v) (2, 3, 2) float32 = local (x, y),
+    (c, a, b) of triangle A's frame)."""
+    c, a, b = shape.world_axes()
+    uv = _DISK_XY  # the corners' coordinates in the frame (a, b), and their local (x, y)
+    if (np.linalg.det(shape.matrix()[:3, :3]) < 0) != shape.flip_normals:
+        a, b, uv = b, a, _DISK_XY[..., ::-1]
+    world = c + _DISK_XY[..., :1] * a + _DISK_XY[..., 1:] * b
+    return world.astype(np.float32), np.ascontiguousarray(uv, np.float32), (c, a, b)
+
+
+def _disks(parts: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]) -> Disks:
+    if not parts:
+        return Disks.none()
+    first = np.asarray([p[0] for p in parts], np.int64)
+    return Disks(np.stack([first, first + 1], 1), *(np.asarray([p[k] for p in parts], np.float64) for k in (1, 2, 3)))
+
+
 def _joined(chunks: list[np.ndarray], row_shape: tuple, dtype) -> np.ndarray:
     """np.concatenate(chunks) into a new aligned array (worker/zero_copy.py: a device buffer
     can be made over it without a copy); the list is emptied as its chunks are copied."""
@@ -432,6 +460,7 @@ class GeometryInput:
     moving_spheres: MovingSpheres
     moving_triangles: MovingTriangles
     alpha_masks: np.ndarray
+    disks: Disks = field(default_factory=Disks.none)
 
 
 def compile_scene(
@@ -494,6 +523,7 @@ def compile_scene(
     ell_matrix: list[np.ndarray] = []
     emissions: list[tuple[float, float, float]] = []
     emission_textures: list[float] = []  # per emission: texture index + 1, or 0
+    disk_parts: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []  # (triangle A's id, c, a, b) per disk
     for si, shape in enumerate(scene.shapes):
         mat = material_index(shape, si)
         emission = -1
@@ -518,6 +548,18 @@ def compile_scene(
                 flags |= PRIM_FLAG_ELLIPSOID
             spheres.append((*c, r))
             sphere_info.append((mat, -1, emission, flags))
+            continue
+        if isinstance(shape, Disk):
+            world32, uvs, parts = _disk_square(shape)
+            disk_parts.append((n_tris, *parts))
+            n_tris += 2
+            tri_chunks.append(world32)
+            tan_chunks.append(None)  # (the contract refuses normal maps on disks)
+            nrm_chunks.append(np.zeros((2, 3, 4), np.float32))
+            uv_chunks.append(uvs)
+            col_chunks.append(None)
+            info_chunks.append(np.array([(mat, -1, emission, flags | PRIM_FLAG_DISK)] * 2, np.int32))
+            owner_chunks.append(np.full(2, si, np.int32))
             continue
         verts, faces, vnrms, uvs = _shape_mesh(shape, assets, scene)
         matrix = shape.matrix()
@@ -595,9 +637,10 @@ def compile_scene(
     envmap = environment_image(scene, assets, max_texture_texels)
     alpha_masks = alpha_mask_buffer(models, tri_info[:, 0], tri_uvs, spheres_a, sphere_info_a[:, 0], assets)
     moving_tris = moving_triangles(scene, triangles, owner, ends)
+    disks = _disks(disk_parts)
     if on_geometry is not None:  # the BVH can start: what follows is shading data
-        on_geometry(GeometryInput(triangles, spheres_a, pairs, ellipsoids, moving, moving_tris, alpha_masks))
-    lights, power = _lights(scene, triangles, tri_info, spheres_a, sphere_info_a, emissions_a, envmap)
+        on_geometry(GeometryInput(triangles, spheres_a, pairs, ellipsoids, moving, moving_tris, alpha_masks, disks))
+    lights, power = _lights(scene, triangles, tri_info, spheres_a, sphere_info_a, emissions_a, envmap, disks)
     env = -1
     for i, rec in enumerate(lights):
         if int(rec[0, 0]) == LIGHT_ENVIRONMENT:
@@ -652,6 +695,7 @@ def compile_scene(
         moving_spheres=moving,
         moving_triangles=moving_tris,
         ellipsoids=ellipsoids,
+        disks=disks,
     )
 
 
@@ -699,11 +743,14 @@ def envmap_mean_radiance(buffer: np.ndarray) -> np.ndarray:
     return (rad * sin_theta[:, None, None]).sum(axis=(0, 1)) * (2.0 * math.pi * math.pi / (w * h)) / (4.0 * math.pi)
 
 
-def _lights(scene, triangles, tri_info, spheres, sphere_info, emissions, envmap):
+def _lights(scene, triangles, tri_info, spheres, sphere_info, emissions, envmap, disks: Disks | None = None):
     """Light records (kernels/layout/lights.py: LIGHT, as (n, LIGHT_FLOAT4S, 4) float32) and their
     powers; fills the light column of tri_info / sphere_info."""
     recs, power = [], []
-    emit_tris = np.nonzero(tri_info[:, 2] >= 0)[0]
+    emitting = tri_info[:, 2] >= 0
+    disks = disks if disks is not None else Disks.none()
+    emitting[disks.triangle_ids()] = False  # a disk is one light (below), not its square's two triangles
+    emit_tris = np.nonzero(emitting)[0]
     if emit_tris.size:
         t = triangles[emit_tris].astype(np.float64)
         area = 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
@@ -720,6 +767,12 @@ def _lights(scene, triangles, tri_info, spheres, sphere_info, emissions, envmap)
         recs.append(rec)
         power.append(lum * area * math.pi * sides)
     base = sum(len(r) for r in recs)
+    if len(disks):
+        rec, lum_area = _disk_lights(disks, tri_info, emissions, base)
+        if len(rec):
+            recs.append(rec)
+            power.append(lum_area * math.pi * np.where(rec["flags"].astype(np.int64) & PRIM_FLAG_EMIT_TWO_SIDED, 2.0, 1.0))
+            base += len(rec)
     for i in np.nonzero(sphere_info[:, 2] >= 0)[0] if len(sphere_info) else []:
         r = float(spheres[i, 3])
         le = emissions[sphere_info[i, 2], :3]
@@ -779,6 +832,20 @@ def _lights(scene, triangles, tri_info, spheres, sphere_info, emissions, envmap)
     out = np.zeros(sum(len(r) for r in recs), LIGHT_DTYPE)  # concatenate would drop the padding
     out[:] = np.concatenate(recs)
     return out.view(np.float32).reshape(-1, LIGHT_FLOAT4S, 4), np.concatenate(power)
+
+
+def _disk_lights(disks: Disks, tri_info: np.ndarray, emissions: np.ndarray, base: int) -> tuple[np.ndarray, np.ndarray]:
+    """The LIGHT_DISK records of the emitting disks (numbered from ``base``) and their luminance x area; sets
+    both triangles' light column. A disk is sampled uniformly over its area (light.cl: light_disk_point)."""
+    ids = np.asarray(disks.triangles, np.int64)
+    emits = tri_info[ids[:, 0], 2] >= 0
+    ids, area = ids[emits], disks.areas()[emits]
+    rec = np.zeros(len(ids), LIGHT_DTYPE)
+    le = emissions[tri_info[ids[:, 0], 2], :3].astype(np.float64)
+    rec["type"], rec["index"], rec["flags"] = LIGHT_DISK, ids[:, 0], tri_info[ids[:, 0], 3]
+    rec["le"], rec["area"] = le, area
+    tri_info[ids[:, 0], 1] = tri_info[ids[:, 1], 1] = base + np.arange(len(ids), dtype=np.int32)
+    return rec, (0.2126 * le[:, 0] + 0.7152 * le[:, 1] + 0.0722 * le[:, 2]) * area
 
 
 def _bounds(triangles: np.ndarray, spheres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

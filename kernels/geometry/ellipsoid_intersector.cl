@@ -20,11 +20,13 @@
 //
 // A triangle that moves while the shutter is open is a record lane too (MTR_* words, kind
 // LANE_MOVING_TRIANGLE; geometry/moving_triangle_intersector.cl): its hit reports the triangle's
-// id and barycentrics instead of a sphere and a normal.
+// id and barycentrics instead of a sphere and a normal; so does a disk's (kind LANE_DISK;
+// geometry/disk_intersector.cl).
 #ifndef GEOMETRY_ELLIPSOID_INTERSECTOR_CL
 #define GEOMETRY_ELLIPSOID_INTERSECTOR_CL
 
 #include "geometry/moving_triangle_intersector.cl"
+#include "geometry/disk_intersector.cl"
 
 // ELLIPSOID_TEST_DEFINE(P, RT, ABS, SQRT, MIN) defines P##_hit(record, ray, &nu, &nv): the
 // hit distance (> 0 where the ray hits; -1 where not) and the octahedral world normal.
@@ -125,6 +127,7 @@ inline bool ell_packet_hit(__global const float* restrict pk, float3 o, float3 d
         const float kind = e[ELL_KIND_ROW];
         const float th = kind == (float)LANE_MOVING_SPHERE     ? msp_ray_hit(e, o.x, o.y, o.z, d.x, d.y, d.z, time, &nu, &nv)
                          : kind == (float)LANE_MOVING_TRIANGLE ? mtr_ray_hit(e, o.x, o.y, o.z, d.x, d.y, d.z, time, &nu, &nv)
+                         : kind == (float)LANE_DISK            ? dsk_ray_hit(e, o.x, o.y, o.z, d.x, d.y, d.z, &nu, &nv)
                                                                : ell_ray_hit(e, o.x, o.y, o.z, d.x, d.y, d.z, &nu, &nv);
         if (th > 0.0f && th < *t) {
             found = true;
@@ -132,7 +135,7 @@ inline bool ell_packet_hit(__global const float* restrict pk, float3 o, float3 d
             *t = th;
             *u = nu;
             *v = nv;
-            *prim = mtr_record_prim(e, as_int(pk[SPH_ID_ROW * GEOM_PACKET_W + lane]));
+            *prim = record_lane_prim(e, as_int(pk[SPH_ID_ROW * GEOM_PACKET_W + lane]));
         }
     }
     return found;

@@ -178,7 +178,7 @@ inline float light_pdf_area(const SceneData* sd, const PathVertex* v, const Path
 inline float light_origin_pdf(const SceneData* sd, const PathVertex* v) {
     if (v->light < 0) return 0.0f;
     LightHead h = light_head(sd, v->light);
-    if (h.type != LIGHT_TRIANGLE && h.type != LIGHT_SPHERE) return 0.0f;
+    if (!LIGHT_IS_AREA(h.type)) return 0.0f;
     return h.area > 0.0f ? h.pmf / h.area : 0.0f;
 }
 
@@ -204,10 +204,12 @@ inline float vertex_pdf(const SceneData* sd, const Camera* cam, const PathVertex
     return convert_density(v, pdf, next);
 }
 
-// A uniform point on the area of emitter `light` (triangle or sphere) and its emitting normal.
+// A uniform point on the area of emitter `light` (triangle, disk or sphere) and its emitting normal.
 inline void light_area_point(const SceneData* sd, int light, const LightHead* h, float2 u, float3* p, float3* n) {
     if (h->type == LIGHT_TRIANGLE) {
         light_triangle_point(sd, light, h->index, u, p, n);
+    } else if (h->type == LIGHT_DISK) {
+        light_disk_point(sd, light, h->index, u, p, n);
     } else {
         float4 sph = light_sphere(sd, light, h->index);
         *n = square_to_uniform_sphere(u);
@@ -253,7 +255,7 @@ inline int light_subpath_start(const SceneData* sd, float u_sel, float2 u_pos, f
         }
         *beta = Le / (h.pmf * *pdf_dir);
         ray->o = y0->p;
-    } else if (h.type == LIGHT_TRIANGLE || h.type == LIGHT_SPHERE) {
+    } else if (LIGHT_IS_AREA(h.type)) {
         float3 p, n;
         light_area_point(sd, light, &h, u_pos, &p, &n);
         y0->p = p;
@@ -428,7 +430,7 @@ inline float3 connect_to_light(const SceneGeometry* geo, const SceneData* sd, co
             Le *= spot_falloff(-dot(dc.xyz, wi), pc.w, dc.w);
         }
         conv = 1.0f / (d2 * h.pmf);
-    } else if (h.type == LIGHT_TRIANGLE || h.type == LIGHT_SPHERE) {
+    } else if (LIGHT_IS_AREA(h.type)) {
         float3 p, n;
         light_area_point(sd, light, &h, u, &p, &n);
         lv->p = p;

@@ -90,6 +90,7 @@ inline mt_raysHit pt_par(__global const float* restrict pk, int k, const PacketR
 ELLIPSOID_TEST_DEFINE(ell_rays, lf, lf_abs, lf_safe_sqrt, lf_min)
 MOVING_SPHERE_TEST_DEFINE(msp_rays, lf, lf_abs, lf_safe_sqrt, lf_min)
 MOVING_TRIANGLE_TEST_DEFINE(mtr_rays, lf, lf_abs)
+DISK_TEST_DEFINE(dsk_rays, lf)
 
 // The hit distance of sphere k where a ray hits it (> 0), else <= 0; an ellipsoid (radius < 0)
 // also gives its octahedral normal in *nu, *nv (0 for a sphere).
@@ -101,6 +102,8 @@ inline lf pt_sph(__global const float* restrict pk, int k, const PacketRays* R, 
             return msp_rays_hit(e, R->o.x, R->o.y, R->o.z, R->d.x, R->d.y, R->d.z, R->time, nu, nv);
         if (e[ELL_KIND_ROW] == (float)LANE_MOVING_TRIANGLE)  // (nu, nv): the barycentrics
             return mtr_rays_hit(e, R->o.x, R->o.y, R->o.z, R->d.x, R->d.y, R->d.z, R->time, nu, nv);
+        if (e[ELL_KIND_ROW] == (float)LANE_DISK)  // (nu, nv): the barycentrics in its triangle
+            return dsk_rays_hit(e, R->o.x, R->o.y, R->o.z, R->d.x, R->d.y, R->d.z, nu, nv);
         return ell_rays_hit(e, R->o.x, R->o.y, R->o.z, R->d.x, R->d.y, R->d.z, nu, nv);
     }
     const sph_raysQuadratic q = sph_rays_quadratic(pk, k, R->o.x, R->o.y, R->o.z, R->d.x, R->d.y, R->d.z, R->a, R->inva);
@@ -244,8 +247,8 @@ inline __attribute__((always_inline)) int packet_traverse(__global const float* 
                             tdn = ok ? LF(1.0f) : tdn;
                             unm = ok ? nu : unm;
                             vnm = ok ? nv : vnm;
-                            // a moving triangle's lane reports the triangle (its record's id)
-                            const int id = pk[SPH_RADIUS_ROW * GEOM_PACKET_W + k] < 0.0f ? mtr_record_prim(ELL_RECORD(pk, k), ids[k])
+                            // a moving triangle's or a disk's lane reports the triangle (its record's id)
+                            const int id = pk[SPH_RADIUS_ROW * GEOM_PACKET_W + k] < 0.0f ? record_lane_prim(ELL_RECORD(pk, k), ids[k])
                                                                                          : -ids[k] - 1;
                             pr = ok ? LI(id) : pr;
                         }

@@ -30,7 +30,10 @@
   primitives with boxes of their own, and a moving triangle is a lane of it over
   the union of its boxes at the shutter's ends, with a `MOVING_TRIANGLE` record
   (24 words; kernels/geometry/moving_triangle_intersector.cl). Its hit reports the
-  triangle (prim >= 0, barycentric u, v) as the triangle tree's do.
+  triangle (prim >= 0, barycentric u, v) as the triangle tree's do. A disk is a record lane
+  too (`DISK`, kind LANE_DISK; kernels/geometry/disk_intersector.cl; worker/bvh/disks.py):
+  its hit reports the first triangle of its bounding square with that triangle's
+  barycentrics (affine over the whole square), so that shading reads the triangle's data.
 """
 
 from __future__ import annotations
@@ -79,8 +82,14 @@ MOVING_TRIANGLE = Rows(
     doc="one moving triangle's record (words): v0, e1 = v1 - v0, e2 = v2 - v0 at shutter open, their changes to "
     "shutter close (linear in between; de2 after the kind word, which is word 15 in every record), the triangle's id",
 )
+DISK = Rows(
+    "DSK",
+    ("c_x", "c_y", "c_z", "n_x", "n_y", "n_z", "gx_x", "gx_y", "gx_z", "gy_x", "gy_y", "gy_z", "id", "pad0", "pad1", "kind"),
+    doc="one disk's record (words): centre c, unit normal n, the dual vectors gx, gy of its half-axes a, b "
+    "(x = gx.(p - c), y = gy.(p - c) for p = c + x a + y b), the id of the triangle whose barycentrics a hit reports",
+)
 LANE_RECORDS = Constants(
-    {"LANE_ELLIPSOID": 0, "LANE_MOVING_SPHERE": 1, "LANE_MOVING_TRIANGLE": 2}, "the kinds of a sphere packet's record lanes"
+    {"LANE_ELLIPSOID": 0, "LANE_MOVING_SPHERE": 1, "LANE_MOVING_TRIANGLE": 2, "LANE_DISK": 3}, "the kinds of a sphere packet's record lanes"
 )
 
 LEAF_KINDS = Constants({"LEAF_TRI": 0, "LEAF_SPH": 1, "LEAF_PAR": 2}, "the primitive kind of a leaf")
@@ -99,4 +108,4 @@ CONSTANTS = Constants(
     "BVH node and leaf-code constants",
 )
 
-FAMILY = (NODE, TRIANGLE, PARALLELOGRAM, SPHERE, ELLIPSOID, MOVING_SPHERE, MOVING_TRIANGLE, LANE_RECORDS, LEAF_KINDS, CONSTANTS)
+FAMILY = (NODE, TRIANGLE, PARALLELOGRAM, SPHERE, ELLIPSOID, MOVING_SPHERE, MOVING_TRIANGLE, DISK, LANE_RECORDS, LEAF_KINDS, CONSTANTS)

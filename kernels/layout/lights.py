@@ -2,7 +2,8 @@
 
 `LIGHT`: 64 bytes per light, read as four float4: (type, index, flags, pmf),
 (radiance, intensity or irradiance rgb, area), (position, cos_outer),
-(direction, cos_inner). ``index`` is the emitting triangle's or sphere's index
+(direction, cos_inner). ``index`` is the emitting triangle's or sphere's index (a disk's:
+the first triangle of its bounding square, kernels/lights/light.cl: light_disk_point)
 (the environment's: 1 with an image, 0 for a constant radiance); ``position``
 a point or spot light's (the others' are read from their primitive);
 ``direction`` the unit axis a spot shines along, or the direction a directional
@@ -17,7 +18,7 @@ from __future__ import annotations
 from .records import Constants, Field, Record
 
 TYPES = Constants(
-    {"LIGHT_TRIANGLE": 0, "LIGHT_SPHERE": 1, "LIGHT_POINT": 2, "LIGHT_ENVIRONMENT": 3, "LIGHT_SPOT": 4, "LIGHT_DIRECTIONAL": 5},
+    {"LIGHT_TRIANGLE": 0, "LIGHT_SPHERE": 1, "LIGHT_POINT": 2, "LIGHT_ENVIRONMENT": 3, "LIGHT_SPOT": 4, "LIGHT_DIRECTIONAL": 5, "LIGHT_DISK": 6},
     "light types",
 )
 

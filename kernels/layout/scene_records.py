@@ -21,10 +21,12 @@ PRIM_FLAGS = Constants(
         "PRIM_FLAG_TEXTURED": 4,
         "PRIM_FLAG_ELLIPSOID": 8,
         "PRIM_FLAG_VERTEX_COLOR": 16,
+        "PRIM_FLAG_DISK": 32,
     },
     "primitive flags: emission two-sided, normals flipped (spheres), textured material (the hit computes its (u, v)), "
     "an ellipsoid (a sphere record whose hit (u, v) is its world normal, octahedral), vertex colours (a mesh's "
-    "`colors`: the hit interpolates them and they multiply the base colour)",
+    "`colors`: the hit interpolates them and they multiply the base colour), a disk (the triangle's interpolated (u, v) "
+    "are the disk's local (x, y): the hit turns them into its polar (u, v))",
 )
 
 PRIM_INFO = packed("PrimInfo", "PRIM_INFO", [("material", "int", 1), ("light", "int", 1), ("emission", "int", 1), ("flags", "int", 1)])

@@ -3,6 +3,7 @@
 // A light is picked with probability proportional to its power (the host's
 // alias table: one lookup, no search), then:
 //   triangle emitter  uniform point on the triangle (pdf 1/A), converted to solid angle
+//   disk emitter      uniform point on the disk (concentric map; pdf 1/A, A = pi |a x b|), converted
 //   sphere emitter    uniform direction in the cone it subtends (pdf 1/(2 pi (1 - cos_max)));
 //                     from inside the sphere, a uniform point on it
 //   point light       its position (a delta light: no MIS)
@@ -104,6 +105,22 @@ inline void light_triangle(const SceneData* sd, li light, li tri, lv3* p0, lv3* 
     }
 }
 
+// Whether lights of type `type` are area emitters (a point on a surface, one-sided unless flagged two-sided).
+#define LIGHT_IS_AREA(type) (((type) == LIGHT_TRIANGLE) | ((type) == LIGHT_SPHERE) | ((type) == LIGHT_DISK))
+
+// A uniform point on the emitting disk of light `light` and its unit normal (the emitting side). The
+// disk's triangle `tri` is A = (c - a - b, c + a - b, c + a + b) of its bounding square (worker/bvh/disks.py):
+// its p0 = c - a - b, e1 = 2a, e2 = 2a + 2b give c = p0 + e2 / 2, a = e1 / 2, b = (e2 - e1) / 2, and the
+// point is c + x a + y b for (x, y) uniform on the unit disk (an affine map keeps it uniform: pdf 1/area).
+// Shared by next-event estimation, photon emission and bdpt.
+inline void light_disk_point(const SceneData* sd, li light, li tri, lv2 u, lv3* p, lv3* n) {
+    lv3 p0, e1, e2;
+    light_triangle(sd, light, tri, &p0, &e1, &e2, n);
+    const lv2 xy = square_to_disk_concentric(u);
+    const lv3 c = v3_madd(p0, e2, LF(0.5f));
+    *p = v3_add(c, v3_add(v3_scale(e1, 0.5f * xy.x), v3_scale(v3_sub(e2, e1), 0.5f * xy.y)));
+}
+
 // Emitting sphere `index` of light `light`: (centre, radius).
 inline lv4 light_sphere(const SceneData* sd, li light, li index) {
     if (LIGHT_TABLES(sd)) {
@@ -137,7 +154,7 @@ inline lf light_pdf_at(const SceneData* sd, li light, lv3 x, lv3 p, lv3 n) {
     lf d2 = v3_dot(d, d);
     lf cosl = lf_abs(v3_dot(n, d)) * lf_rsqrt(d2);
     lf area_pdf = cosl > 0.0f ? h.pmf * d2 / (h.area * cosl) : LF(0.0f);
-    lf pdf = h.type == LIGHT_TRIANGLE ? area_pdf : LF(0.0f);
+    lf pdf = (h.type == LIGHT_TRIANGLE) | (h.type == LIGHT_DISK) ? area_pdf : LF(0.0f);
     li sph = h.type == LIGHT_SPHERE;
     if (lany(sph)) {
         lv4 s = light_sphere(sd, light, sph ? h.index : LI(0));
@@ -199,10 +216,16 @@ inline li light_sample(const SceneData* sd, lv3 x, lf u_sel, lv2 u, LightSample*
     // Area emitters and point lights: a point p (normal n), then the direction to it.
     lv3 p = v3_splat(LF(0.0f)), n = v3_splat(LF(1.0f));
     lf pdf = LF(0.0f);
-    li is = type == LIGHT_TRIANGLE;
+    li is = (type == LIGHT_TRIANGLE) | (type == LIGHT_DISK);
     if (lany(is)) {
-        lv3 tp, tn;
+        lv3 tp, tn, dp, dn;
         light_triangle_point(sd, light, is ? index : LI(0), u, &tp, &tn);
+        const li disk = type == LIGHT_DISK;
+        if (lany(disk)) {
+            light_disk_point(sd, light, is ? index : LI(0), u, &dp, &dn);
+            tp = v3_sel(disk, dp, tp);
+            tn = v3_sel(disk, dn, tn);
+        }
         lv3 d = v3_sub(tp, x);
         lf d2 = v3_dot(d, d);
         lf cosl = lf_abs(v3_dot(tn, d)) * lf_rsqrt(d2);
@@ -278,7 +301,7 @@ inline li light_sample(const SceneData* sd, lv3 x, lf u_sel, lv2 u, LightSample*
 #endif
     ls->pdf = pdf;
     // One-sided emitters radiate along their normal only.
-    li area = (type == LIGHT_TRIANGLE) | (type == LIGHT_SPHERE);
+    li area = LIGHT_IS_AREA(type);
     ok &= !area | (v3_dot(n, ls->wi) < 0.0f) | ((flags & PRIM_FLAG_EMIT_TWO_SIDED) != 0);
     if (lany(point)) {
         lf falloff = LF(1.0f);

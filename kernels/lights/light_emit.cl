@@ -2,6 +2,7 @@
 //
 // A light is chosen by power (the same alias table as next-event estimation), then
 //   triangle emitter  uniform point, cosine-weighted direction about its normal
+//   disk emitter      the same (a uniform point of the disk)
 //                     (either side with probability 1/2 when two-sided)
 //   sphere emitter    uniform point on the sphere, cosine-weighted about the normal
 //   point light       uniform direction
@@ -77,6 +78,8 @@ inline int light_emit(const SceneData* sd, float u_sel, float2 u_pos, float2 u_d
     float3 p, n;
     if (type == LIGHT_TRIANGLE) {
         light_triangle_point(sd, light, (int)h.y, u_pos, &p, &n);
+    } else if (type == LIGHT_DISK) {
+        light_disk_point(sd, light, (int)h.y, u_pos, &p, &n);
     } else {
         float4 sph = sd->spheres[(int)h.y];
         n = square_to_uniform_sphere(u_pos);

@@ -30,7 +30,8 @@
 //               field for all its lanes with one register permute, not a gather
 // flags: bit 0 emission two-sided, bit 1 normals flipped (spheres), bit 2 textured
 // material (the hit computes its (u, v)), bit 4 vertex colours (a mesh's `colors`: the hit
-// interpolates them; they multiply the base colour, material_apply_texture)
+// interpolates them; they multiply the base colour, material_apply_texture), bit 5 a disk (its
+// triangle's (u, v) are the local (x, y), turned into the disk's polar (u, v): textures/texture_lookup.cl disk_uv)
 //
 // Lane-generic (core/lanes.cl): a Surface holds one hit or a packet's.
 #ifndef SCENE_SCENE_DATA_CL
@@ -189,6 +190,12 @@ inline Surface surface_at_hit(const SceneData* sd, lv3 o, lv3 d, lf t, lf u, lf 
         if (lany(sph)) sph_uvd = sph ? 0.22507908f / gather_f4(sd->spheres, sph ? -prim - 1 : LI(0)).w : sph_uvd;  // 1/(pi sqrt2 r)
         s.uv = v2(textured ? (sph ? suv.x : tu) : LF(0.0f), textured ? (sph ? suv.y : tv) : LF(0.0f));
         s.uvd = textured ? (sph ? sph_uvd : tri_uvd) : LF(0.0f);
+        const li disk = textured & ((info.w & PRIM_FLAG_DISK) != 0);
+        if (lany(disk)) {  // a disk's triangle interpolates its local (x, y): its (u, v) are polar, over pi times the area
+            const lv2 duv = disk_uv(s.uv);
+            s.uv = v2(disk ? duv.x : s.uv.x, disk ? duv.y : s.uv.y);
+            s.uvd = disk ? s.uvd * 0.56418958f : s.uvd;  // 1/sqrt(pi): sqrt((u, v) area 1 / world area pi r^2)
+        }
     }
     s.color = v3_splat(LF(1.0f));
     const li colored = (info.w & PRIM_FLAG_VERTEX_COLOR) != 0;  // triangles only

@@ -30,7 +30,7 @@ inline lv3 emission_texture_scale(const SceneData* sd, li em, lv2 uv) {
 // The emission factor at point p of the emitting triangle or sphere `index` of a light of
 // type `type` (LIGHT_TRIANGLE / LIGHT_SPHERE; other lanes: 1): its (u, v) from p.
 inline lv3 light_emission_scale(const SceneData* sd, li type, li index, lv3 p) {
-    const li tri = type == LIGHT_TRIANGLE, sph = type == LIGHT_SPHERE;
+    const li tri = (type == LIGHT_TRIANGLE) | (type == LIGHT_DISK), sph = type == LIGHT_SPHERE;  // a disk: its triangle A's
     li em = LI(-1);
     if (lany(tri)) em = tri ? gather_i4(sd->tri_info, tri ? index : LI(0)).z : em;
     if (lany(sph)) em = sph ? gather_i4(sd->sphere_info, sph ? index : LI(0)).z : em;
@@ -51,6 +51,11 @@ inline lv3 light_emission_scale(const SceneData* sd, li type, li index, lv3 p) {
         const lf tu = b0 * gather_f(sd->tri_uvs, w) + b1 * gather_f(sd->tri_uvs, w + 2) + b2 * gather_f(sd->tri_uvs, w + 4);
         const lf tv = b0 * gather_f(sd->tri_uvs, w + 1) + b1 * gather_f(sd->tri_uvs, w + 3) + b2 * gather_f(sd->tri_uvs, w + 5);
         uv = v2(ttri ? tu : uv.x, ttri ? tv : uv.y);
+        const li tdisk = ttri & (type == LIGHT_DISK);
+        if (lany(tdisk)) {  // the triangle's (u, v) are the disk's local (x, y) (affine beyond the triangle too)
+            const lv2 duv = disk_uv(uv);
+            uv = v2(tdisk ? duv.x : uv.x, tdisk ? duv.y : uv.y);
+        }
     }
     const li tsph = sph & (tex >= 0);
     if (lany(tsph)) {

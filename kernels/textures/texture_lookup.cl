@@ -168,4 +168,10 @@ inline lv2 sphere_uv(lv3 n) {
     return v2(u, v);
 }
 
+// Disk (u, v) of the local point (x, y) (Mitsuba's disk): (r, phi / 2 pi), phi = atan2(y, x) in [0, 2 pi).
+inline lv2 disk_uv(lv2 xy) {
+    const lf phi = tex_atan2(xy.y, xy.x) * (1.0f / (2.0f * 3.14159265f));
+    return v2(lf_sqrt(xy.x * xy.x + xy.y * xy.y), phi < 0.0f ? phi + 1.0f : phi);
+}
+
 #endif

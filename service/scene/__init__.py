@@ -13,7 +13,7 @@ from .lights import EnvironmentLight, Light, PointLight
 from .limits import DEFAULT_LIMITS, Limits
 from .materials import BlinnPhong, Conductor, Dielectric, Diffuse, Material, Mirror
 from .scene import Scene, validate_scene
-from .shapes import Box, Mesh, Quad, Rectangle, Shape, Sphere
+from .shapes import Box, Disk, Mesh, Quad, Rectangle, Shape, Sphere
 from .tiles import Tile, tile_grid
 
 __all__ = [
@@ -37,6 +37,7 @@ __all__ = [
     "PointLight",
     "Quad",
     "Rectangle",
+    "Disk",
     "Scene",
     "SceneError",
     "Shape",

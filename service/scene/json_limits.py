@@ -31,7 +31,7 @@ from .limits import Limits
 
 _TESSELLATED = frozenset({"bezier_patches", "bspline_surface", "curve", "terrain"})
 
-_TRIANGLES_OF = {"rectangle": 2, "quad": 2, "box": 12}
+_TRIANGLES_OF = {"rectangle": 2, "disk": 2, "quad": 2, "box": 12}
 
 # Every byte but brackets and quotes (what the depth count needs of a JSON text).
 _NOT_STRUCTURE = bytes(b for b in range(256) if b not in b'[]{}"')

@@ -96,6 +96,7 @@ class Scene(ContractModel):
             errors.append((("volume",), "is required with integrator.type volume"))
         if self.volume is not None and self.integrator.type != "volume":
             errors.append((("volume",), f"the {self.integrator.type} integrator does not draw volumes; set integrator.type to volume"))
+        errors += self._disk_problems()
         errors += unsupported_lights(self)
         errors += bdpt_problems(self)
         errors += self._unsupported_materials()
@@ -112,6 +113,20 @@ class Scene(ContractModel):
         if problems:
             raise SceneError(problems)
         return self
+
+    def _disk_problems(self) -> list[tuple[tuple, str]]:
+        """A disk's hit has no tangent frame and the geometry core's cut-outs read triangle (u, v)s: a disk's material
+        takes no normal map or opacity (yet)."""
+        out: list[tuple[tuple, str]] = []
+        for i, s in enumerate(self.shapes):
+            if s.type != "disk":
+                continue
+            m = self.material_of(i)
+            inner = getattr(m, "bsdf", m)  # a two_sided wrapper's material
+            for name in ("normal_map", "opacity"):
+                if getattr(inner, name, None) is not None or getattr(m, name, None) is not None:
+                    out.append(((f"shapes[{i}].material",), f"a disk's material takes no {name} (yet)"))
+        return out
 
     def _unsupported_materials(self) -> list[tuple[tuple, str]]:
         """The photon mapper and the volume compositor shade the five classic materials only:
@@ -167,7 +182,7 @@ class Scene(ContractModel):
                 n += s.triangle_count() or 0
             elif isinstance(s, TESSELLATED):
                 n += s.triangle_count(view)
-            elif s.type in ("rectangle", "quad"):
+            elif s.type in ("rectangle", "quad", "disk"):  # a disk: its bounding square's two (worker/bvh/disks.py)
                 n += 2
             elif s.type == "box":
                 n += 12

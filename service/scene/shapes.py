@@ -14,6 +14,8 @@ around.
 * ``sphere``     ``center``, ``radius``; a transform may move, rotate and scale it (a non-uniform scale makes
                  it an ellipsoid, intersected analytically in object space; an ellipsoid cannot emit yet).
 * ``rectangle``  the square [−1, 1]² in the z = 0 plane, normal +z, placed by ``transform``.
+* ``disk``       the unit disk in the z = 0 plane, normal +z (``radius``, ``center``), placed by ``transform``:
+                 exact (a record of the BVH's sphere tree, not triangles), with Mitsuba's polar (u, v).
 * ``quad``       four explicit corners p0 p1 p2 p3 (counter-clockwise about the normal).
 * ``box``        the axis-aligned box [min, max] (default [−1, 1]³), outward normals, then
                  ``transform``.
@@ -250,6 +252,35 @@ class Rectangle(ShapeBase):
     type: Literal["rectangle"] = Field(
         default="rectangle", description="`rectangle`: the square [-1, 1]² in the z = 0 plane, normal +z, placed by `transform`"
     )
+
+
+class Disk(ShapeBase):
+    type: Literal["disk"] = Field(
+        default="disk",
+        description="`disk`: a flat disk, exact (not tessellated): the unit disk in the z = 0 plane, normal +z, scaled by "
+        "`radius`, moved to `center`, then placed by `transform` (Mitsuba's disk is the unit disk under to_world; a non-uniform "
+        "scale or a shear makes it an ellipse). (u, v) = (r, φ/2π) as Mitsuba's: r the distance from the centre in units of the "
+        "radius, φ = atan2(y, x) in [0, 2π) in the disk's own plane",
+    )
+    center: Vec3 = Field(default=(0.0, 0.0, 0.0), description="centre in object space (world units), before `transform`")
+    radius: float = Field(default=1.0, gt=0.0, description="radius in object space (world units), before `transform`")
+
+    @model_validator(mode="after")
+    def _check(self, info: ValidationInfo) -> Disk:
+        bound = limits_of(info).max_coordinate
+        if self.radius > bound:
+            raise ValueError(f"radius: {self.radius:g} is beyond the limit max_coordinate={bound} (world units)")
+        _, a, b = self.world_axes()
+        if np.linalg.norm(np.cross(a, b)) <= 1e-12 * max(float(np.dot(a, a) + np.dot(b, b)), 1e-300):
+            raise ValueError("transform: flattens the disk into a line (its two axes are parallel or zero)")
+        return self
+
+    def world_axes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(c, a, b), float64: the world disk is c + x a + y b over x² + y² ≤ 1 (a, b: the images of the object x and
+        y axes times the radius)."""
+        m = self.matrix()
+        c = m[:3, :3] @ np.asarray(self.center, np.float64) + m[:3, 3]
+        return c, m[:3, 0] * self.radius, m[:3, 1] * self.radius
 
 
 class Quad(ShapeBase):
@@ -511,4 +542,4 @@ class Terrain(ShapeBase):
 TESSELLATED = (BezierPatches, BSplineSurface, Curve, Terrain)
 
 
-Shape = Annotated[Mesh | Sphere | Rectangle | Quad | Box | BezierPatches | BSplineSurface | Curve | Terrain, Field(discriminator="type")]
+Shape = Annotated[Mesh | Sphere | Rectangle | Disk | Quad | Box | BezierPatches | BSplineSurface | Curve | Terrain, Field(discriminator="type")]

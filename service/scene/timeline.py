@@ -498,6 +498,8 @@ def camera_sweep_problem(c0, c1) -> str | None:
 
 def motion_problem(s0, s1) -> str | None:
     """Why the shape cannot move from s0 (the shutter's open) to s1 (its close), or None."""
+    if s0.type == "disk":
+        return "a disk moves while the shutter is open; motion blur does not move disks (yet)"
     if s0.type != "sphere":  # its triangles move linearly between their ends (worker/motion_blur.py: moving_triangles)
         if s0.is_emitter() or s1.is_emitter():
             return f"an emitting {s0.type} moves while the shutter is open; moving lights are not blurred (yet)"

@@ -44,6 +44,7 @@ import numpy as np
 from kernels.layout import bvh as layout
 
 from . import _build
+from .disks import Disks
 from .ellipsoids import Ellipsoids, MovingSpheres, RecordLanes, mark_ellipsoid_lanes, sphere_boxes
 from .moving_triangles import MovingTriangles, restore_triangle_ids, static_tree_input
 
@@ -127,6 +128,7 @@ def build_bvh(
     ellipsoids: Ellipsoids | None = None,
     moving_spheres: MovingSpheres | None = None,
     moving_triangles: MovingTriangles | None = None,
+    disks: Disks | None = None,
 ) -> BVH:
     """The device BVH of ``triangles`` (n, 3, 3) and ``spheres`` (m, 4: centre, radius);
     ``pairs`` (k, 2): triangle indices (a, b) intersected as one parallelogram each
@@ -137,7 +139,8 @@ def build_bvh(
     ``moving_spheres``: which move while the shutter is open (over the union of their boxes);
     ``moving_triangles``: which triangles move while the shutter is open, and their ends (they leave the
     triangle tree for the sphere tree's record lanes, over the union of their boxes:
-    worker/bvh/moving_triangles.py)."""
+    worker/bvh/moving_triangles.py); ``disks``: the disks, whose bounding squares' triangles leave the
+    triangle tree for record lanes of the sphere tree too (worker/bvh/disks.py)."""
     tris = _as_f32(triangles, (3, 3), "triangles")
     sph = _as_f32(spheres if spheres is not None else np.zeros((0, 4), np.float32), (4,), "spheres")
     pr = None
@@ -157,14 +160,20 @@ def build_bvh(
     boxes = sphere_boxes(sph, *specials) if specials else None
     records: list[Ellipsoids | MovingSpheres | RecordLanes] = [*specials]  # the sphere tree's record lanes
     tree_tris, tree_sph, static_ids = tris, sph, None
-    if moving_triangles is not None and len(moving_triangles):  # the static ones in the triangle tree, these in the sphere tree
-        static_ids, pr = static_tree_input(len(tris), moving_triangles, pr)
+    # moving triangles and disks: the static triangles in the triangle tree, these in the sphere tree
+    lanes = [x for x in (moving_triangles, disks) if x is not None and len(x)]
+    if lanes:
+        leaving = np.concatenate([x.triangle_ids() if isinstance(x, Disks) else np.asarray(x.index, np.int64) for x in lanes])
+        static_ids, pr = static_tree_input(len(tris), leaving, pr)
         tree_tris = np.ascontiguousarray(tris[static_ids])
-        moving_boxes = moving_triangles.boxes()
-        tree_sph = np.ascontiguousarray(np.concatenate([sph, MovingTriangles.bounding_spheres(moving_boxes)]))
+        lane_boxes = [x.boxes() for x in lanes]
+        tree_sph = np.ascontiguousarray(np.concatenate([sph, *(MovingTriangles.bounding_spheres(b) for b in lane_boxes)]))
         base = boxes if boxes is not None else sphere_boxes(sph)
-        boxes = np.ascontiguousarray(np.concatenate([base, np.concatenate(moving_boxes, axis=1)]), np.float32)
-        records.append(RecordLanes(len(sph) + np.arange(len(moving_triangles)), moving_triangles.records()))
+        boxes = np.ascontiguousarray(np.concatenate([base, *(np.concatenate(b, axis=1) for b in lane_boxes)]), np.float32)
+        first = len(sph)
+        for x in lanes:
+            records.append(RecordLanes(first + np.arange(len(x)), x.records()))
+            first += len(x)
     out = _build.build(
         tree_tris, tree_sph, packet_width, max_leaf, bins, max_depth, packet_cost, pr, min(small_tree, 8 * packet_width), n_threads, boxes
     )
@@ -183,6 +192,7 @@ def build_bvh(
     out["n_ellipsoids"] = len(ell) if ell is not None else 0
     out["n_moving_spheres"] = len(moving_spheres) if moving_spheres is not None else 0
     out["n_moving_triangles"] = len(moving_triangles) if moving_triangles is not None else 0
+    out["n_disks"] = len(disks) if disks is not None else 0
     out["n_primitives"] = len(tris) - out["parallelograms"] + len(sph)
     return BVH(nodes=nodes, prims=prims, root=root, packet_width=packet_width, build_seconds=seconds, stats=out)
 

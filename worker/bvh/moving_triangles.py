@@ -79,11 +79,12 @@ class MovingTriangles:
         return rec
 
 
-def static_tree_input(n_triangles: int, moving: MovingTriangles, pairs: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+def static_tree_input(n_triangles: int, leaving: np.ndarray, pairs: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
     """(the scene's ids of the triangles that stay in the triangle tree, the parallelogram pairs among them
-    renumbered to their positions in it). A parallelogram moves as a whole (both halves are one shape's)."""
+    renumbered to their positions in it); ``leaving``: the ids of the triangles that go to the sphere tree
+    (moving ones, disks' squares). A parallelogram moves as a whole (both halves are one shape's)."""
     keep = np.ones(n_triangles, bool)
-    keep[np.asarray(moving.index, np.int64)] = False
+    keep[np.asarray(leaving, np.int64)] = False
     static_ids = np.nonzero(keep)[0]
     if pairs is None or not len(pairs):
         return static_ids, pairs
