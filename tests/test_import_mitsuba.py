@@ -43,12 +43,8 @@ def test_plugins_scene_imports_to_the_expected_clfarm_scene():
     np.testing.assert_allclose(rect["transform"][0]["matrix"], [[5, 0, 0, 0], [0, 0, 5, 0], [0, -5, 0, 0], [0, 0, 0, 1]], atol=1e-12)
     assert sphere["center"] == [-1.0, 0.7, 0.0] and sphere["radius"] == 0.7
     assert cube["type"] == "box" and cube["material"]["ior"] == pytest.approx(1.5046 / 1.000277)
-    assert disk["type"] == "mesh" and len(disk["indices"]) == 256 and disk["emission"] == [4.0, 4.0, 4.0]
-    # the fan has the unit disk's area, pi (an emitter keeps its power), and stays within 0.01 % of its rim
-    v, f = np.asarray(disk["vertices"]), np.asarray(disk["indices"])
-    fan_area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1).sum()
-    assert fan_area == pytest.approx(math.pi, rel=1e-12)
-    assert np.abs(np.linalg.norm(v[1:], axis=1) - 1.0).max() < 1e-4
+    assert disk["type"] == "disk" and disk["emission"] == [4.0, 4.0, 4.0] and set(disk) == {"type", "transform", "emission", "material"}
+    assert not any("disk" in w for w in result.warnings)  # Mitsuba's unit disk under to_world, exact: nothing approximated
     assert disk["material"] == {"type": "diffuse", "reflectance": [0.0, 0.0, 0.0], "two_sided": False}  # Mitsuba: black on an emitter
     assert s["lights"] == [{"type": "point", "position": [2.0, 3.0, 2.0], "intensity": [5.0, 5.0, 5.0]}]
     assert any("roughconductor" in w and "line 25" in w and "beckmann distribution rendered as GGX" in w for w in result.warnings)

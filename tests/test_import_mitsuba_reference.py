@@ -45,7 +45,7 @@ SCENES = {
     "ortho_envmap": (128, []),
     "wrap": (64, []),
     "normalmap": (128, ["the tangent frame"]),
-    "approximated": (256, ["smooth coat rendered as a GGX coat", "smooth coat's Fresnel transmittance", "256-triangle fan"]),
+    "approximated": (256, ["smooth coat rendered as a GGX coat", "smooth coat's Fresnel transmittance"]),
 }
 # The approximated scene's bounds: what its approximations measured against Mitsuba (docs/import.md:
 # means 1.008 / 1.011 / 1.017, the rough plastic's diffuse base), with the noise of 256 spp on top.

@@ -17,7 +17,7 @@ integrator. This module places the rest:
 * shapes ``obj``/``ply`` (the file copied beside the scene), ``rectangle``
   (the same [−1, 1]² in z = 0 as clfarm's; a textured one becomes a two-triangle
   mesh with Mitsuba's (u, v) for its bitmap), ``cube`` (box [−1, 1]³),
-  ``sphere`` (center, radius), ``disk`` (a 256-triangle fan of the disk's area, warning), each
+  ``sphere`` (center, radius), ``disk`` (clfarm's exact disk: the same unit disk and polar (u, v)), each
   with ``to_world`` as a matrix step and ``flip_normals``; the shape's BSDF
   (a shape without one gets Mitsuba's default: one-sided diffuse 0.5, black on an emitter) and an
   ``area`` emitter as the shape's one-sided ``emission``.
@@ -45,10 +45,6 @@ from .mitsuba_xml import read_scene
 from .result import Bounds, FileEntry, ImportResult, Options, apply_options, ensure_light, framing_camera
 from .sources import Source, confine
 
-DISK_SEGMENTS = 256
-# The fan's corners lie on a circle this much wider than the disk, so that its area is the disk's
-# (pi r^2 = N/2 R^2 sin(2 pi / N)): an emitting disk keeps its power; its rim strays < 0.01 % of r.
-DISK_FAN_RADIUS = math.sqrt(2.0 * math.pi / (DISK_SEGMENTS * math.sin(2.0 * math.pi / DISK_SEGMENTS)))
 TOP_LEVEL = ("shape", "bsdf", "texture", "emitter", "sensor", "integrator", "medium")
 
 
@@ -160,12 +156,9 @@ class _MitsubaImport:
             r = radius * s.max()
             self.bounds.add([c - r, c + r])
         elif t == "disk":
-            a = np.linspace(0.0, 2.0 * math.pi, DISK_SEGMENTS, endpoint=False)
-            verts = [[0.0, 0.0, 0.0]] + [[DISK_FAN_RADIUS * math.cos(x), DISK_FAN_RADIUS * math.sin(x), 0.0] for x in a]
-            tris = [[0, 1 + i, 1 + (i + 1) % DISK_SEGMENTS] for i in range(DISK_SEGMENTS)]
-            out = {"type": "mesh", "vertices": verts, "indices": tris, "transform": [{"matrix": _rows(m)}]}
-            self.ctx.warn(obj, f"tessellated into a {DISK_SEGMENTS}-triangle fan of the same area")
-            self.bounds.add(_apply(m, verts))
+            out = {"type": "disk", "transform": [{"matrix": _rows(m)}]}  # Mitsuba's unit disk under to_world, exact
+            a = np.linspace(0.0, 2.0 * math.pi, 16, endpoint=False)
+            self.bounds.add(_apply(m, np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], 1) / math.cos(math.pi / 16)))
         else:
             raise ImportRefused(f"{obj.label()}: the shape plugin '{t}' is not supported (obj, ply, rectangle, cube, sphere, disk)")
         if obj.get("flip_normals", False, ("boolean",)):
@@ -196,8 +189,11 @@ class _MitsubaImport:
                     # Mitsuba's normal map y runs along N × dp/du = +y; the turned v runs along −y, so
                     # clfarm's derived bitangent would too: the tangents say Mitsuba's frame (w = +1)
                     out["tangents"] = [[1, 0, 0, 1]] * 4
-            elif t in ("cube", "sphere", "disk"):
+            elif t in ("cube", "sphere"):
                 self.ctx.warn(obj, f"textured: clfarm's {t} parameterises (u, v) differently from Mitsuba's; the texture lies differently")
+            elif t == "disk":
+                # the same (u, v) = (r, phi / 2 pi); Mitsuba's image row 0 lies at v = 0, clfarm's at v = 1
+                self.ctx.warn(obj, "textured: Mitsuba's image row 0 lies at v = 0, clfarm's at v = 1: the picture runs the other way round")
         for tag in ("medium", "sensor"):
             if obj.children_of(tag):
                 raise ImportRefused(f"{obj.children_of(tag)[0].label()}: a <{tag}> inside a shape is not supported")
