@@ -5018,6 +5018,164 @@ components:
       - irradiance
       title: DirectionalLight
       type: object
+    Disk:
+      additionalProperties: false
+      properties:
+        material:
+          default: default
+          description: material name or inline material
+          oneOf:
+          - type: string
+          - discriminator:
+              mapping:
+                blinn_phong: '#/components/schemas/BlinnPhong'
+                conductor: '#/components/schemas/Conductor'
+                dielectric: '#/components/schemas/Dielectric'
+                diffuse: '#/components/schemas/Diffuse'
+                gltf_pbr: '#/components/schemas/GltfPbr'
+                mirror: '#/components/schemas/Mirror'
+                phong: '#/components/schemas/Phong'
+                rough_conductor: '#/components/schemas/RoughConductor'
+                rough_dielectric: '#/components/schemas/RoughDielectric'
+                rough_plastic: '#/components/schemas/RoughPlastic'
+                thin_dielectric: '#/components/schemas/ThinDielectric'
+                two_sided: '#/components/schemas/TwoSided'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/Diffuse'
+            - $ref: '#/components/schemas/BlinnPhong'
+            - $ref: '#/components/schemas/Phong'
+            - $ref: '#/components/schemas/Mirror'
+            - $ref: '#/components/schemas/Conductor'
+            - $ref: '#/components/schemas/Dielectric'
+            - $ref: '#/components/schemas/RoughConductor'
+            - $ref: '#/components/schemas/RoughDielectric'
+            - $ref: '#/components/schemas/ThinDielectric'
+            - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/GltfPbr'
+            - $ref: '#/components/schemas/TwoSided'
+          title: Material
+        emission:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              blackbody:
+                type: number
+              scale:
+                minimum: 0
+                type: number
+            required:
+            - blackbody
+            type: object
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+              scale:
+                minimum: 0
+                type: number
+            required:
+            - spectrum
+            type: object
+          - type: 'null'
+          default: null
+          description: emitted radiance in W·sr⁻¹·m⁻², linear RGB, the same at every point and direction of the front side;
+            makes the shape an area light
+          title: Emission
+        emission_texture:
+          anyOf:
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          - type: 'null'
+          default: null
+          description: 'multiplies `emission` per point at the surface''s (u, v) (glTF''s emissiveTexture; a colour texture:
+            8-bit images are sRGB); the path tracer only'
+          title: Emission Texture
+        emission_two_sided:
+          default: false
+          description: 'emit from both sides; false: from the front side only'
+          title: Emission Two Sided
+          type: boolean
+        flip_normals:
+          default: false
+          description: turn the front side (the normal, and the side that emits) around
+          title: Flip Normals
+          type: boolean
+        transform:
+          anyOf:
+          - items:
+              oneOf:
+              - $ref: '#/components/schemas/Translate'
+              - $ref: '#/components/schemas/Scale'
+              - $ref: '#/components/schemas/RotateX'
+              - $ref: '#/components/schemas/RotateY'
+              - $ref: '#/components/schemas/RotateZ'
+              - $ref: '#/components/schemas/Matrix'
+            type: array
+          - type: 'null'
+          default: null
+          description: object-to-world steps, applied in the order written
+          title: Transform
+        name:
+          anyOf:
+          - maxLength: 200
+            type: string
+          - type: 'null'
+          default: null
+          description: a label for people; the renderer ignores it
+          title: Name
+        type:
+          const: disk
+          default: disk
+          description: '`disk`: a flat disk, exact (not tessellated): the unit disk in the z = 0 plane, normal +z, scaled
+            by `radius`, moved to `center`, then placed by `transform` (Mitsuba''s disk is the unit disk under to_world; a
+            non-uniform scale or a shear makes it an ellipse). (u, v) = (r, φ/2π) as Mitsuba''s: r the distance from the centre
+            in units of the radius, φ = atan2(y, x) in [0, 2π) in the disk''s own plane'
+          title: Type
+          type: string
+        center:
+          default:
+          - 0.0
+          - 0.0
+          - 0.0
+          description: centre in object space (world units), before `transform`
+          maxItems: 3
+          minItems: 3
+          prefixItems:
+          - type: number
+          - type: number
+          - type: number
+          title: Center
+          type: array
+        radius:
+          default: 1.0
+          description: radius in object space (world units), before `transform`
+          exclusiveMinimum: 0.0
+          title: Radius
+          type: number
+      title: Disk
+      type: object
     EnvironmentLight:
       additionalProperties: false
       properties:
@@ -8461,6 +8619,7 @@ components:
                 box: '#/components/schemas/Box'
                 bspline_surface: '#/components/schemas/BSplineSurface'
                 curve: '#/components/schemas/Curve'
+                disk: '#/components/schemas/Disk'
                 mesh: '#/components/schemas/Mesh'
                 quad: '#/components/schemas/Quad'
                 rectangle: '#/components/schemas/Rectangle'
@@ -8471,6 +8630,7 @@ components:
             - $ref: '#/components/schemas/Mesh'
             - $ref: '#/components/schemas/Sphere'
             - $ref: '#/components/schemas/Rectangle'
+            - $ref: '#/components/schemas/Disk'
             - $ref: '#/components/schemas/Quad'
             - $ref: '#/components/schemas/Box'
             - $ref: '#/components/schemas/BezierPatches'

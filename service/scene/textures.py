@@ -36,8 +36,10 @@ instead of aliasing; ``nearest`` textures are never averaged.
 file's texture coordinates; a mesh without them has (0, 0) everywhere);
 rectangles, quads and each box face run (0, 0) → (1, 1) over their corners in
 order; a sphere has u = 0.5 + atan2(n.x, n.z)/(2π) around its y axis and
-v = acos(−n.y)/π from its bottom (n: the world-space outward normal). Image row
-0 is the top of the picture and v = 1, as in OBJ files.
+v = acos(−n.y)/π from its bottom (n: the world-space outward normal); a disk has
+Mitsuba's polar (u, v) = (r, φ/2π), r the distance from its centre in radii and
+φ = atan2(y, x) in [0, 2π) in its own plane. Image row 0 is the top of the picture
+and v = 1, as in OBJ files.
 
 The sum of all image textures' texels is bounded by the limit
 ``max_texture_texels``.
