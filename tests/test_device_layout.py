@@ -230,6 +230,7 @@ def _record_scene():
                 {"type": "sphere", "center": [0, 1, 0], "radius": 0.2, "material": {"type": "conductor", "tint": [0.5, 0.6, 0.7]}},
                 {"type": "sphere", "center": [0, 0, 1], "radius": 0.25, "emission": [3, 2, 1], "material": {"type": "mirror"}},
                 {"type": "rectangle", "emission": [6, 5, 4], "emission_two_sided": True, "transform": [{"translate": [0, 2, 0]}]},
+                {"type": "disk", "radius": 0.5, "emission": [1, 2, 3], "transform": [{"translate": [0, -2, 0]}]},
                 # the microfacet types, which also use c1, c2 and p1
                 {
                     "type": "sphere",
@@ -291,7 +292,7 @@ def _read_back(device, tables: bool, light_dtype: np.dtype):
     want_m[no_c12, 7:] = 0.0
     rough = np.isin(mt["type"], [materials.CODES[f"MAT_ROUGH_{t}"] for t in ("CONDUCTOR", "DIELECTRIC", "PLASTIC")])
     assert rough.sum() == 3 and want_m[rough, 10:12].all()  # their c2: scale, alphas, alphas (and F_dr)
-    assert n_l == 7 and set(lt["type"].astype(int)) == set(lights.TYPES.values.values())
+    assert n_l == 8 and set(lt["type"].astype(int)) == set(lights.TYPES.values.values())
     assert set(mt["type"].astype(int)) == set(materials.MATERIAL_CODES.values())
     env = lt[lt["type"] == lights.TYPES["LIGHT_ENVIRONMENT"]][0]
     got = (outs[0].reshape(n_l, 8), outs[1].reshape(n_m, 13), outs[2])
