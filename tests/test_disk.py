@@ -183,3 +183,15 @@ def test_disk_refusals_name_the_field():
     cut = {"type": "disk", "material": {"type": "diffuse", "reflectance": 0.5, "opacity": {"type": "checkerboard"}}}
     with pytest.raises(SceneError, match=r"shapes\[0\]\.material: a disk's material takes no opacity"):
         validate_scene(scene([cut], lights=[{"type": "environment", "radiance": 1.0}]))
+
+
+def test_a_disk_moving_while_the_shutter_is_open_is_refused():
+    from tests.test_motion_blur import moving
+
+    d = moving(4)
+    d["shapes"][0] = {"type": "disk", "radius": 0.5}
+    with pytest.raises(SceneError) as e:
+        validate_scene(d)
+    assert any("shapes[0].transform: at frame 1 a disk moves while the shutter is open" in m for m in e.value.messages), e.value.messages
+    d["camera"].pop("shutter")  # a still frame of the same animation: a disk may move from frame to frame
+    validate_scene(d)
