@@ -28,6 +28,7 @@ from functools import partial
 from .scene import Scene
 from .scene.limits import Limits
 from .scene.meshfile import MeshFileError, load_mesh
+from .scene.plycolors import ply_vertex_colors
 from .scene.shapes import Mesh, Terrain
 from .scene.terrainfile import TerrainFileError, load_points, terrain_triangles
 from .scene.texturefile import texture_problem
@@ -79,6 +80,8 @@ class AssetChecks:
                     f"shapes[{i}].asset", shape.asset, ("mesh", mesh_format), errors, partial(self._mesh, fmt=mesh_format), may_use
                 )
                 triangles += fact.count if fact else 0
+                if fact and shape.vertex_colors:  # read as a worker reads them: a colour per vertex
+                    self._fact(f"shapes[{i}].vertex_colors", shape.asset, ("mesh colours",), errors, self._mesh_colors, may_use)
             if isinstance(shape, Terrain) and shape.asset:
                 fmt = shape.format or "csv"
                 fact = self._fact(f"shapes[{i}].asset", shape.asset, ("terrain", fmt), errors, partial(self._terrain, fmt=fmt), may_use)
@@ -146,6 +149,14 @@ class AssetChecks:
         except MeshFileError as e:
             return Fact(problem=str(e))
         return Fact(count=int(mesh.faces.shape[0]))
+
+    def _mesh_colors(self, sha: str) -> Fact:
+        data = self._bytes(sha)
+        try:
+            ply_vertex_colors(data, len(load_mesh(data, "ply").vertices))
+        except MeshFileError as e:
+            return Fact(problem=str(e))
+        return Fact()
 
     def _terrain(self, sha: str, fmt: str) -> Fact:
         try:

@@ -436,6 +436,13 @@ def _disks(parts: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]) -> Disks
     return Disks(np.stack([first, first + 1], 1), *(np.asarray([p[k] for p in parts], np.float64) for k in (1, 2, 3)))
 
 
+def _file_vertex_colors(shape: Mesh, assets: AssetSource, n_vertices: int) -> np.ndarray:
+    """(n, 3) linear RGB of a PLY mesh's vertices (vertex_colors: true), in the file's vertex order (the mesh's)."""
+    from service.scene.plycolors import ply_vertex_colors
+
+    return ply_vertex_colors(assets.source_bytes(shape.file, shape.asset), n_vertices)
+
+
 def _joined(chunks: list[np.ndarray], row_shape: tuple, dtype) -> np.ndarray:
     """np.concatenate(chunks) into a new aligned array (worker/zero_copy.py: a device buffer
     can be made over it without a copy); the list is emptied as its chunks are copied."""
@@ -569,6 +576,8 @@ def compile_scene(
         colors = None
         if isinstance(shape, Mesh) and shape.colors is not None:  # the contract admits them with indices only
             colors = np.asarray(shape.colors, np.float64)[np.asarray(shape.indices, np.int64)]
+        elif isinstance(shape, Mesh) and shape.vertex_colors:  # a PLY file's own (service/scene/plycolors.py)
+            colors = _file_vertex_colors(shape, assets, len(verts))[faces]
         # A mirroring transform reverses the winding; swap to keep the front side where M sends it.
         flip = (np.linalg.det(matrix[:3, :3]) < 0) != shape.flip_normals
         if flip:

@@ -106,6 +106,12 @@ class Mesh(ShapeBase):
         description="per-vertex linear-RGB colours in [0, 1] (glTF's COLOR_0), interpolated over each triangle: they multiply "
         "the material's base colour (diffuse `reflectance`, blinn_phong `kd`, gltf_pbr `base_color`, textures included)",
     )
+    vertex_colors: bool = Field(
+        default=False,
+        description="with a PLY `file` or `asset`: take its vertices' red, green, blue as `colors` (integer types such as "
+        "uchar are sRGB-encoded, decoded to linear as Mitsuba does; float types are linear); false: the file's colours "
+        "are ignored",
+    )
     file: str | None = Field(default=None, max_length=4096, description="OBJ or PLY path, relative to the scene file")
     asset: Sha256 | None = Field(default=None, description="sha256 of an uploaded OBJ or PLY asset")
     format: Literal["obj", "ply"] | None = Field(default=None, description="file format of `file` or `asset`")
@@ -131,6 +137,8 @@ class Mesh(ShapeBase):
         if sum(sources) != 1:
             raise ValueError("give exactly one of vertices+indices, file or asset")
         self.format = external_format(self.file, self.asset, self.format, ("obj", "ply"))  # type: ignore[assignment]
+        if self.vertex_colors and (self.vertices is not None or self.format != "ply"):
+            raise ValueError("vertex_colors: reads a PLY file's colours (give a .ply file or asset; inline meshes give colors)")
         if self.vertices is None and (self.subdivide or self.quads is not None or self.creases is not None):
             raise ValueError("subdivide: quads, creases and subdivide go with inline vertices only")
         if self.vertices is not None:

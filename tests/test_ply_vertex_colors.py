@@ -1,0 +1,80 @@
+"""A PLY mesh's vertex colours (``vertex_colors: true``; service/scene/plycolors.py).
+
+* A binary PLY written here with uchar red/green/blue renders bit for bit as the same triangle written
+  inline with ``colors`` = the bytes over 255, sRGB-decoded (Mitsuba reads integer PLY colours so);
+  without ``vertex_colors`` the file's colours are ignored (the image is the plain reflectance's).
+* An ASCII PLY with float colours (linear, as they are) renders as the inline triangle with those colours.
+* A mesh asking for the colours of a PLY that has none, or of an OBJ, is refused naming the field.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from service.scene import SceneError, validate_scene
+from service.scene.meshfile import MeshFileError
+from service.scene.plycolors import ply_vertex_colors, srgb_decode
+from tests.test_import_vertex_colors import _render, _triangle_scene
+
+TRIANGLE = np.array([[-1, -1, 0], [3, -1, 0], [-1, 3, 0]], np.float32)  # tests/test_import_vertex_colors.py's view-filling one
+BYTES = np.array([[255, 51, 26], [26, 230, 77], [51, 77, 255]], np.uint8)
+RHO = [0.9, 0.8, 0.7]
+
+
+def binary_ply(colors: np.ndarray | None) -> bytes:
+    props = "property float x\nproperty float y\nproperty float z\n"
+    if colors is not None:
+        props += "property uchar red\nproperty uchar green\nproperty uchar blue\n"
+    head = f"ply\nformat binary_little_endian 1.0\nelement vertex 3\n{props}element face 1\nproperty list uchar int vertex_indices\nend_header\n"
+    fields = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")] + ([("red", "u1"), ("green", "u1"), ("blue", "u1")] if colors is not None else [])
+    v = np.zeros(3, np.dtype(fields))
+    v["x"], v["y"], v["z"] = TRIANGLE.T
+    if colors is not None:
+        v["red"], v["green"], v["blue"] = colors.T
+    face = np.zeros(1, np.dtype([("n", "u1"), ("i", "<i4", (3,))]))
+    face["n"], face["i"] = 3, [0, 1, 2]
+    return head.encode() + v.tobytes() + face.tobytes()
+
+
+def ascii_ply(colors: np.ndarray) -> bytes:
+    head = (
+        "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+        "property float red\nproperty float green\nproperty float blue\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n"
+    )
+    rows = "".join(" ".join(f"{x:.9g}" for x in (*p, *c)) + "\n" for p, c in zip(TRIANGLE, colors, strict=True))
+    return (head + rows + "3 0 1 2\n").encode()
+
+
+def _file_scene(name: str, vertex_colors: bool = True) -> dict:
+    d = _triangle_scene(RHO, colors=None)
+    d["shapes"][0] = {"type": "mesh", "file": name, "material": {"type": "diffuse", "reflectance": RHO}, "vertex_colors": vertex_colors}
+    return d
+
+
+def test_a_binary_plys_uchar_colours_render_as_the_same_colours_inline(tmp_path):
+    (tmp_path / "tri.ply").write_bytes(binary_ply(BYTES))
+    linear = srgb_decode(BYTES / 255.0)
+    np.testing.assert_allclose(ply_vertex_colors(binary_ply(BYTES), 3), linear)
+    from_file = _render(_file_scene("tri.ply"), tmp_path)
+    inline = _render(_triangle_scene(RHO, colors=linear.tolist()))
+    np.testing.assert_array_equal(from_file, inline)
+    ignored = _render(_file_scene("tri.ply", vertex_colors=False), tmp_path)
+    np.testing.assert_array_equal(ignored, _render(_triangle_scene(RHO, colors=None)))
+    assert np.abs(ignored - from_file).mean() > 0.1
+
+
+def test_an_ascii_plys_float_colours_are_linear(tmp_path):
+    linear = np.array([[1.0, 0.2, 0.1], [0.1, 0.9, 0.3], [0.2, 0.3, 1.0]])
+    (tmp_path / "tri.ply").write_bytes(ascii_ply(linear))
+    np.testing.assert_allclose(ply_vertex_colors(ascii_ply(linear), 3), linear, atol=1e-7)
+    np.testing.assert_array_equal(
+        _render(_file_scene("tri.ply"), tmp_path), _render(_triangle_scene(RHO, colors=ply_vertex_colors(ascii_ply(linear)).tolist()))
+    )
+
+
+def test_colours_a_file_lacks_or_an_obj_are_refused():
+    with pytest.raises(MeshFileError, match="no vertex colours"):
+        ply_vertex_colors(binary_ply(None), 3)
+    with pytest.raises(SceneError, match=r"shapes\[0\]\.vertex_colors|vertex_colors: reads a PLY"):
+        validate_scene(_file_scene("tri.obj"))
