@@ -207,3 +207,14 @@ def test_a_npy_header_longer_than_numpy_reads_is_refused_before_it_is_parsed():
     data = b"\x93NUMPY\x02\x00" + len(header).to_bytes(4, "little") + header + bytes(32)
     with pytest.raises(VolumeFileError, match="header is 60"):
         load_grid(data, NPY_VOLUME)
+
+
+def test_vertex_colours_a_ply_lacks_are_refused_at_submit(http):
+    head = (
+        "ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+        "element face 1\nproperty list uchar int vertex_indices\nend_header\n"
+    )
+    body = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], "<f4").tobytes() + bytes([3]) + np.array([0, 1, 2], "<i4").tobytes()
+    d = mesh_scene(upload(http, head.encode() + body), "ply")
+    d["shapes"][3]["vertex_colors"] = True
+    refused(http, d, "shapes[3].vertex_colors", "no vertex colours")
