@@ -78,3 +78,30 @@ def test_colours_a_file_lacks_or_an_obj_are_refused():
         ply_vertex_colors(binary_ply(None), 3)
     with pytest.raises(SceneError, match=r"shapes\[0\]\.vertex_colors|vertex_colors: reads a PLY"):
         validate_scene(_file_scene("tri.obj"))
+
+
+def test_mitsubas_vertex_color_mesh_attribute_becomes_the_plys_vertex_colors(tmp_path):
+    from tests.test_import_mitsuba import _xml
+
+    (tmp_path / "tri.ply").write_bytes(binary_ply(BYTES))
+    (tmp_path / "bare.ply").write_bytes(binary_ply(None))
+    attr = '<texture type="mesh_attribute" name="reflectance"><string name="name" value="vertex_color"/></texture>'
+    body = (
+        f'<bsdf type="diffuse" id="vc">{attr}</bsdf>'
+        '<shape type="ply"><string name="filename" value="tri.ply"/><ref id="vc"/></shape>'
+        f'<shape type="ply"><string name="filename" value="tri.ply"/><bsdf type="twosided"><bsdf type="diffuse">{attr}</bsdf></bsdf></shape>'
+    )
+    s = _xml(body, tmp_path).scene
+    validate_scene(s)
+    for shape in s["shapes"]:
+        assert shape["vertex_colors"] is True and shape["material"]["reflectance"] == [1.0, 1.0, 1.0]
+    assert s["shapes"][1]["material"]["two_sided"] is True
+    from service.importers import ImportRefused
+
+    with pytest.raises(ImportRefused, match="no vertex colours"):
+        _xml(f'<shape type="ply"><string name="filename" value="bare.ply"/><bsdf type="diffuse">{attr}</bsdf></shape>', tmp_path)
+    with pytest.raises(ImportRefused, match="needs a ply shape"):
+        _xml(f'<shape type="rectangle"><bsdf type="diffuse">{attr}</bsdf></shape>', tmp_path)
+    other = attr.replace("vertex_color", "face_color")
+    with pytest.raises(ImportRefused, match="mesh_attribute 'face_color' is not supported"):
+        _xml(f'<shape type="ply"><string name="filename" value="tri.ply"/><bsdf type="diffuse">{other}</bsdf></shape>', tmp_path)

@@ -38,9 +38,10 @@ from ..scene import Limits
 from ..scene.interpolation import polar_decomposition, quaternion_matrix
 from ..scene.lights import ENVMAP_FORMATS
 from ..scene.meshfile import MeshFileError, load_mesh
+from ..scene.plycolors import ply_vertex_colors
 from .errors import ImportRefused
 from .mitsuba_objects import Obj, build
-from .mitsuba_plugins import Context, bsdf, integrator, rfilter, rgb
+from .mitsuba_plugins import VERTEX_COLOR, Context, bsdf, integrator, rfilter, rgb
 from .mitsuba_xml import read_scene
 from .result import Bounds, FileEntry, ImportResult, Options, apply_options, ensure_light, framing_camera
 from .sources import Source, confine
@@ -101,6 +102,9 @@ class _MitsubaImport:
                 lights.append(self._emitter(obj, len(shapes)))
         if len(shapes) > self.limits.max_shapes:
             raise ImportRefused(f"{self.label}: {len(shapes)} shapes exceed the limit max_shapes={self.limits.max_shapes}")
+        for m in materials.values():  # a vertex-colour material's shapes hold their own copies (_vertex_colors)
+            if m.get("reflectance") == VERTEX_COLOR:
+                m["reflectance"] = [1.0, 1.0, 1.0]
         scene: dict = {"name": posixpath.basename(self.label)[:200], "materials": materials, "shapes": shapes, "lights": lights}
         sensors = [o for o in objects if o.tag == "sensor"]
         integ = [o for o in objects if o.tag == "integrator"]
@@ -179,6 +183,7 @@ class _MitsubaImport:
             # Mitsuba's default BSDF: one-sided diffuse 0.5, or black on an emitter (src/render/shape.cpp)
             grey = 0.0 if "emission" in out else 0.5
             out["material"] = {"type": "diffuse", "reflectance": [grey] * 3, "two_sided": False}
+        self._vertex_colors(obj, out, materials)
         if _bitmap_textured(out["material"], materials):
             if t == "rectangle":
                 # Mitsuba's rectangle has v = (y + 1)/2 with image row 0 at v = 0; clfarm's row 0 is at v = 1.
@@ -198,6 +203,22 @@ class _MitsubaImport:
             if obj.children_of(tag):
                 raise ImportRefused(f"{obj.children_of(tag)[0].label()}: a <{tag}> inside a shape is not supported")
         return out
+
+    def _vertex_colors(self, obj: Obj, out: dict, materials: dict) -> None:
+        """A diffuse reflectance of the mesh_attribute vertex_color (VERTEX_COLOR): the PLY's vertex colours (read as
+        Mitsuba reads them: service/scene/plycolors.py) times a white reflectance, inlined for this shape."""
+        m = materials.get(out["material"]) if isinstance(out["material"], str) else out["material"]
+        if not (isinstance(m, dict) and m.get("type") == "diffuse" and m.get("reflectance") == VERTEX_COLOR):
+            return
+        if obj.type != "ply":
+            raise ImportRefused(f"{obj.label()}: a mesh_attribute vertex_color reflectance needs a ply shape with vertex colours")
+        uri = obj.get("filename", None, ("string",))
+        try:
+            ply_vertex_colors(self.source.read(uri, obj.label()))
+        except MeshFileError as e:
+            raise ImportRefused(f"{obj.label()}: mesh_attribute vertex_color: {e}") from None
+        out["material"] = {**m, "reflectance": [1.0, 1.0, 1.0]}
+        out["vertex_colors"] = True
 
     def _mesh_bounds(self) -> None:
         for uri, fmt, m in self.pending_meshes:

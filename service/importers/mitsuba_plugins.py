@@ -8,7 +8,8 @@ material: F = 1), ``dielectric``, ``roughdielectric`` and ``thindielectric``
 ``roughplastic`` (→ ``rough_plastic``), ``twosided`` (the flag, or the
 ``two_sided`` wrapper of rough_conductor / rough_plastic), textures ``bitmap``
 (``wrap_mode`` → ``wrap``; to_uv's scale and translation → ``scale``, ``offset``)
-and ``checkerboard`` (Mitsuba's checkerboard is 2×2 checks of the unit square),
+and ``checkerboard`` (Mitsuba's checkerboard is 2×2 checks of the unit square), ``mesh_attribute``
+``vertex_color`` as a diffuse reflectance (a PLY's vertex colours: `VERTEX_COLOR`),
 the filters ``box``, ``tent``, ``gaussian`` (radius 4σ), ``mitchell``,
 ``catmullrom`` (Mitchell B=0, C=0.5).
 
@@ -135,9 +136,21 @@ def mitsuba_blackbody_luminance(kelvin: float) -> float:
     return float(planck(lam, kelvin) * 1e-9 @ cmfs[:, 1] / cmfs[:, 1].sum())
 
 
-def reflectance(obj: Obj, name: str, default: float, ctx: Context):
-    """An RGB triple, or the clfarm texture of a nested ``<texture name=...>``."""
+VERTEX_COLOR = {"type": "mesh_attribute", "name": "vertex_color"}
+"""A diffuse reflectance that is Mitsuba's ``mesh_attribute`` texture of ``vertex_color``: a stand-in that
+mitsuba.py's shape turns into its PLY's ``vertex_colors`` times a white reflectance (clfarm's vertex colours
+multiply the reflectance)."""
+
+
+def reflectance(obj: Obj, name: str, default: float, ctx: Context, vertex_color: bool = False):
+    """An RGB triple, or the clfarm texture of a nested ``<texture name=...>``; ``vertex_color``: a
+    ``mesh_attribute`` texture of ``vertex_color`` is admitted (as VERTEX_COLOR)."""
     tex = obj.child("texture", name)
+    if tex is not None and tex.type == "mesh_attribute" and vertex_color:
+        attribute = tex.get("name", None, ("string",))
+        if attribute != "vertex_color":
+            raise ImportRefused(f"{tex.label()}: the mesh_attribute '{attribute}' is not supported (vertex_color of a ply shape)")
+        return dict(VERTEX_COLOR)
     if tex is not None:
         return texture(tex, ctx)
     return [min(max(v, 0.0), 1.0) for v in rgb(obj, name, default, ctx)]
@@ -187,7 +200,10 @@ def texture(obj: Obj, ctx: Context) -> dict:
         if offset != [0.0, 0.0]:
             out["offset"] = offset  # a checkerboard keeps the shape's own (u, v): no turn
         return out
-    raise ImportRefused(f"{obj.label()}: the texture plugin '{obj.type}' is not supported (bitmap, checkerboard)")
+    raise ImportRefused(
+        f"{obj.label()}: the texture plugin '{obj.type}' is not supported (bitmap, checkerboard; mesh_attribute vertex_color "
+        "as a diffuse reflectance)"
+    )
 
 
 # -- BSDFs -------------------------------------------------------------------------------------
@@ -364,7 +380,7 @@ def bsdf(obj: Obj, ctx: Context) -> dict:
     """The clfarm material of a Mitsuba BSDF."""
     t = obj.type
     if t == "diffuse":
-        return {"type": "diffuse", "reflectance": reflectance(obj, "reflectance", 0.5, ctx), "two_sided": False}
+        return {"type": "diffuse", "reflectance": reflectance(obj, "reflectance", 0.5, ctx, vertex_color=True), "two_sided": False}
     if t == "twosided":
         return _two_sided(obj, ctx)
     if t == "conductor":
