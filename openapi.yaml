@@ -5937,6 +5937,13 @@ components:
           description: 'per-vertex linear-RGB colours in [0, 1] (glTF''s COLOR_0), interpolated over each triangle: they multiply
             the material''s base colour (diffuse `reflectance`, blinn_phong `kd`, gltf_pbr `base_color`, textures included)'
           title: Colors
+        vertex_colors:
+          default: false
+          description: 'with a PLY `file` or `asset`: take its vertices'' red, green, blue as `colors` (integer types such
+            as uchar are sRGB-encoded, decoded to linear as Mitsuba does; float types are linear); false: the file''s colours
+            are ignored'
+          title: Vertex Colors
+          type: boolean
         file:
           anyOf:
           - maxLength: 4096
