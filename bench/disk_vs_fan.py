@@ -59,10 +59,13 @@ def main(spp: int) -> None:
             ours = img.rgba[..., :3].astype(np.float64)
             ratio, rel = ours.mean(axis=(0, 1)) / ref.mean(axis=(0, 1)), block_errors(ours, ref)
             rows[name].append((ratio, rel.mean(), rel.max()))
-            print(f"{name:4s} seed {seed}: means/Mitsuba {np.round(ratio, 4)}  blocks mean {rel.mean():.4f} worst {rel.max():.4f}", flush=True)
+            print(
+                f"{name:4s} seed {seed}: means/Mitsuba {np.round(ratio, 4)}  blocks mean {rel.mean():.4f} worst {rel.max():.4f}", flush=True
+            )
     for name, r in rows.items():
         med = np.median([x[0] for x in r], axis=0)
-        print(f"{name}: medians: means/Mitsuba {np.round(med, 4)}  blocks mean {np.median([x[1] for x in r]):.4f} worst {np.median([x[2] for x in r]):.4f}")
+        blocks_mean, blocks_worst = np.median([x[1] for x in r]), np.median([x[2] for x in r])
+        print(f"{name}: medians: means/Mitsuba {np.round(med, 4)}  blocks mean {blocks_mean:.4f} worst {blocks_worst:.4f}")
 
 
 if __name__ == "__main__":

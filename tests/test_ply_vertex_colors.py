@@ -26,7 +26,8 @@ def binary_ply(colors: np.ndarray | None) -> bytes:
     props = "property float x\nproperty float y\nproperty float z\n"
     if colors is not None:
         props += "property uchar red\nproperty uchar green\nproperty uchar blue\n"
-    head = f"ply\nformat binary_little_endian 1.0\nelement vertex 3\n{props}element face 1\nproperty list uchar int vertex_indices\nend_header\n"
+    head = "ply\nformat binary_little_endian 1.0\nelement vertex 3\n" + props
+    head += "element face 1\nproperty list uchar int vertex_indices\nend_header\n"
     fields = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")] + ([("red", "u1"), ("green", "u1"), ("blue", "u1")] if colors is not None else [])
     v = np.zeros(3, np.dtype(fields))
     v["x"], v["y"], v["z"] = TRIANGLE.T
@@ -40,7 +41,8 @@ def binary_ply(colors: np.ndarray | None) -> bytes:
 def ascii_ply(colors: np.ndarray) -> bytes:
     head = (
         "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
-        "property float red\nproperty float green\nproperty float blue\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n"
+        "property float red\nproperty float green\nproperty float blue\n"
+        "element face 1\nproperty list uchar int vertex_indices\nend_header\n"
     )
     rows = "".join(" ".join(f"{x:.9g}" for x in (*p, *c)) + "\n" for p, c in zip(TRIANGLE, colors, strict=True))
     return (head + rows + "3 0 1 2\n").encode()
@@ -89,7 +91,8 @@ def test_mitsubas_vertex_color_mesh_attribute_becomes_the_plys_vertex_colors(tmp
     body = (
         f'<bsdf type="diffuse" id="vc">{attr}</bsdf>'
         '<shape type="ply"><string name="filename" value="tri.ply"/><ref id="vc"/></shape>'
-        f'<shape type="ply"><string name="filename" value="tri.ply"/><bsdf type="twosided"><bsdf type="diffuse">{attr}</bsdf></bsdf></shape>'
+        '<shape type="ply"><string name="filename" value="tri.ply"/>'
+        f'<bsdf type="twosided"><bsdf type="diffuse">{attr}</bsdf></bsdf></shape>'
     )
     s = _xml(body, tmp_path).scene
     validate_scene(s)

@@ -752,7 +752,7 @@ def envmap_mean_radiance(buffer: np.ndarray) -> np.ndarray:
     return (rad * sin_theta[:, None, None]).sum(axis=(0, 1)) * (2.0 * math.pi * math.pi / (w * h)) / (4.0 * math.pi)
 
 
-def _lights(scene, triangles, tri_info, spheres, sphere_info, emissions, envmap, disks: Disks | None = None):
+def _lights(scene, triangles, tri_info, spheres, sphere_info, emissions, envmap, disks=None):
     """Light records (kernels/layout/lights.py: LIGHT, as (n, LIGHT_FLOAT4S, 4) float32) and their
     powers; fills the light column of tri_info / sphere_info."""
     recs, power = [], []

@@ -18,7 +18,15 @@ from __future__ import annotations
 from .records import Constants, Field, Record
 
 TYPES = Constants(
-    {"LIGHT_TRIANGLE": 0, "LIGHT_SPHERE": 1, "LIGHT_POINT": 2, "LIGHT_ENVIRONMENT": 3, "LIGHT_SPOT": 4, "LIGHT_DIRECTIONAL": 5, "LIGHT_DISK": 6},
+    {
+        "LIGHT_TRIANGLE": 0,
+        "LIGHT_SPHERE": 1,
+        "LIGHT_POINT": 2,
+        "LIGHT_ENVIRONMENT": 3,
+        "LIGHT_SPOT": 4,
+        "LIGHT_DIRECTIONAL": 5,
+        "LIGHT_DISK": 6,
+    },
     "light types",
 )
 

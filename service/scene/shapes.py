@@ -550,4 +550,6 @@ class Terrain(ShapeBase):
 TESSELLATED = (BezierPatches, BSplineSurface, Curve, Terrain)
 
 
-Shape = Annotated[Mesh | Sphere | Rectangle | Disk | Quad | Box | BezierPatches | BSplineSurface | Curve | Terrain, Field(discriminator="type")]
+Shape = Annotated[
+    Mesh | Sphere | Rectangle | Disk | Quad | Box | BezierPatches | BSplineSurface | Curve | Terrain, Field(discriminator="type")
+]
