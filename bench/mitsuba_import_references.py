@@ -258,8 +258,8 @@ ROUGH = """<scene version="3.0.0">
 """
 
 # The approximated plugins, and roughdielectric: plastic (rough_plastic of alpha 1e-4), roughplastic
-# (clfarm's diffuse term takes the smooth coat's Fresnel transmittance), disk (a 256-triangle fan of its area) and a
-# rough glass sphere, lit by an area light and a constant environment (rough glass under delta lights: ROUGH_GLASS).
+# (clfarm's diffuse term takes the smooth coat's Fresnel transmittance), an emitting disk (a 256-triangle fan of its
+# area until clfarm had an exact disk) and a rough glass sphere, lit by an area light and a constant environment (rough glass under delta lights: ROUGH_GLASS).
 APPROXIMATED = """<scene version="3.0.0">
     <integrator type="path"><integer name="max_depth" value="8"/></integrator>
     <sensor type="perspective">
@@ -287,6 +287,67 @@ APPROXIMATED = """<scene version="3.0.0">
     </shape>
     <emitter type="constant"><rgb name="radiance" value="0.15"/></emitter>
 </scene>
+"""
+
+# Disks and PLY vertex colours: a disk with a checkerboard at Mitsuba's polar (u, v) (to_uv: 4 x 6 checks), an
+# elliptic disk (a non-uniform scale) as a one-sided area light turned downward by flip_normals, and a PLY quad whose
+# float vertex colours are a diffuse reflectance (mesh_attribute vertex_color: linear for both; Mitsuba 3.9.1 takes
+# uchar colours raw, 255 a reflectance of 255, where clfarm decodes sRGB bytes).
+DISKS = """<scene version="3.0.0">
+    <integrator type="path"><integer name="max_depth" value="6"/></integrator>
+    <sensor type="perspective">
+        <float name="fov" value="45"/>
+        <transform name="to_world"><lookat origin="0, 2.2, 4" target="0, 0.4, 0" up="0, 1, 0"/></transform>
+        <sampler type="independent"><integer name="sample_count" value="64"/></sampler>
+        <film type="hdrfilm"><integer name="width" value="48"/><integer name="height" value="32"/>
+            <rfilter type="box"/></film>
+    </sensor>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="4"/><rotate x="1" angle="-90"/></transform>
+        <bsdf type="diffuse"><rgb name="reflectance" value="0.5, 0.5, 0.5"/></bsdf>
+    </shape>
+    <shape type="disk">
+        <transform name="to_world"><scale value="0.7"/><rotate z="1" angle="30"/><rotate x="1" angle="-60"/>
+            <translate x="-0.9" y="0.7" z="0"/></transform>
+        <bsdf type="diffuse"><texture type="checkerboard" name="reflectance">
+            <rgb name="color0" value="0.8, 0.1, 0.1"/><rgb name="color1" value="0.1, 0.2, 0.8"/>
+            <transform name="to_uv"><scale x="2" y="3"/></transform></texture></bsdf>
+    </shape>
+    <shape type="disk">
+        <boolean name="flip_normals" value="true"/>
+        <transform name="to_world"><scale x="0.9" y="0.5" z="1"/><rotate x="1" angle="-90"/><translate y="2.5"/></transform>
+        <emitter type="area"><rgb name="radiance" value="8, 7.5, 7"/></emitter>
+    </shape>
+    <shape type="ply">
+        <string name="filename" value="meshes/colorquad.ply"/>
+        <bsdf type="diffuse"><texture type="mesh_attribute" name="reflectance">
+            <string name="name" value="vertex_color"/></texture></bsdf>
+    </shape>
+    <emitter type="constant"><rgb name="radiance" value="0.2"/></emitter>
+</scene>
+"""
+
+COLORQUAD_PLY = """ply
+format ascii 1.0
+element vertex 4
+property float x
+property float y
+property float z
+property float nx
+property float ny
+property float nz
+property float red
+property float green
+property float blue
+element face 2
+property list uchar int vertex_indices
+end_header
+0.3 0 0.2 0 0 1 0.9 0.05 0.02
+1.6 0 0.2 0 0 1 0.03 0.6 0.05
+1.6 1.2 0.2 0 0 1 0.05 0.1 0.9
+0.3 1.2 0.2 0 0 1 0.8 0.75 0.05
+3 0 1 2
+3 0 2 3
 """
 
 # Rough glass lit by delta emitters only (a point light behind it, a spot and a sun) in front of a wall: what
@@ -429,6 +490,7 @@ def write_scenes() -> None:
     (FOLDER / "meshes").mkdir(parents=True, exist_ok=True)
     (FOLDER / "meshes" / "tetra.obj").write_text(TETRA_OBJ)
     (FOLDER / "meshes" / "quad.ply").write_text(QUAD_PLY)
+    (FOLDER / "meshes" / "colorquad.ply").write_text(COLORQUAD_PLY)
     (FOLDER / "meshes" / "uvquad.obj").write_text(UVQUAD_OBJ)
     (FOLDER / "textures").mkdir(exist_ok=True)
     write_corners_png(FOLDER / "textures" / "corners.png")
@@ -439,6 +501,7 @@ def write_scenes() -> None:
     (FOLDER / "wrap.xml").write_text(wrap_xml())
     (FOLDER / "normalmap.xml").write_text(NORMALMAP)
     (FOLDER / "approximated.xml").write_text(APPROXIMATED)
+    (FOLDER / "disks.xml").write_text(DISKS)
     (FOLDER / "rough_glass.xml").write_text(ROUGH_GLASS)
     (FOLDER / "textured.xml").write_text(TEXTURED)
     (FOLDER / "metals.xml").write_text(METALS)

@@ -5,12 +5,14 @@ NAME.xml beside it, made by ``python -m bench.mitsuba_import_references``. Toget
 hold every plugin docs/import.md calls supported: sensors perspective (cornell_box, metals,
 glass, textured, wrap, normalmap), thinlens (rough), orthographic (ortho_envmap); rfilters box,
 tent, gaussian, mitchell (rough), catmullrom (ortho_envmap); shapes rectangle, cube, sphere,
-obj, ply; BSDFs diffuse one- and two-sided, conductor (presets, eta/k, the default mirror),
+obj, ply, disk (disks: a checkerboard at its polar (u, v), an elliptic one-sided emitter turned
+by flip_normals; and a ply quad's float vertex colours as a mesh_attribute reflectance); BSDFs
+diffuse one- and two-sided, conductor (presets, eta/k, the default mirror),
 roughconductor, roughplastic, roughdielectric, thindielectric (rough), dielectric (glass),
 roughdielectric under point, spot and directional emitters (rough_glass),
-normalmap (normalmap: approximated, its warning expected); the approximated plastic,
-roughplastic and disk and the roughdielectric (approximated: bounds of their own, under an area
-light and an environment, see below); textures bitmap (textured; wrap:
+normalmap (normalmap: approximated, its warning expected); the approximated plastic and
+roughplastic, an emitting disk and the roughdielectric (approximated: bounds of their own,
+under an area light and an environment, see below); textures bitmap (textured; wrap:
 repeat / mirror / clamp under a to_uv scale and translation, nearest and bilinear) and
 checkerboard; emitters area, point, constant, spot and directional (rough), envmap
 (ortho_envmap); and Mitsuba's own ``cornell_box``. The references are stored, so nothing here
@@ -45,6 +47,7 @@ SCENES = {
     "ortho_envmap": (128, []),
     "wrap": (64, []),
     "normalmap": (128, ["the tangent frame"]),
+    "disks": (512, []),
     "approximated": (256, ["smooth coat rendered as a GGX coat", "smooth coat's Fresnel transmittance"]),
 }
 # The approximated scene's bounds: what its approximations measured against Mitsuba (docs/import.md:

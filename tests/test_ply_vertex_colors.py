@@ -1,7 +1,7 @@
 """A PLY mesh's vertex colours (``vertex_colors: true``; service/scene/plycolors.py).
 
 * A binary PLY written here with uchar red/green/blue renders bit for bit as the same triangle written
-  inline with ``colors`` = the bytes over 255, sRGB-decoded (Mitsuba reads integer PLY colours so);
+  inline with ``colors`` = the bytes over 255, sRGB-decoded (integer colours are display colours);
   without ``vertex_colors`` the file's colours are ignored (the image is the plain reflectance's).
 * An ASCII PLY with float colours (linear, as they are) renders as the inline triangle with those colours.
 * A mesh asking for the colours of a PLY that has none, or of an OBJ, is refused naming the field.
@@ -94,8 +94,10 @@ def test_mitsubas_vertex_color_mesh_attribute_becomes_the_plys_vertex_colors(tmp
         '<shape type="ply"><string name="filename" value="tri.ply"/>'
         f'<bsdf type="twosided"><bsdf type="diffuse">{attr}</bsdf></bsdf></shape>'
     )
-    s = _xml(body, tmp_path).scene
+    result = _xml(body, tmp_path)
+    s = result.scene
     validate_scene(s)
+    assert sum("integer vertex colours" in w for w in result.warnings) == 2  # Mitsuba takes uchar raw; clfarm as sRGB
     for shape in s["shapes"]:
         assert shape["vertex_colors"] is True and shape["material"]["reflectance"] == [1.0, 1.0, 1.0]
     assert s["shapes"][1]["material"]["two_sided"] is True

@@ -38,7 +38,7 @@ from ..scene import Limits
 from ..scene.interpolation import polar_decomposition, quaternion_matrix
 from ..scene.lights import ENVMAP_FORMATS
 from ..scene.meshfile import MeshFileError, load_mesh
-from ..scene.plycolors import ply_vertex_colors
+from ..scene.plycolors import ply_colors_are_integers, ply_vertex_colors
 from .errors import ImportRefused
 from .mitsuba_objects import Obj, build
 from .mitsuba_plugins import VERTEX_COLOR, Context, bsdf, integrator, rfilter, rgb
@@ -205,18 +205,27 @@ class _MitsubaImport:
         return out
 
     def _vertex_colors(self, obj: Obj, out: dict, materials: dict) -> None:
-        """A diffuse reflectance of the mesh_attribute vertex_color (VERTEX_COLOR): the PLY's vertex colours (read as
-        Mitsuba reads them: service/scene/plycolors.py) times a white reflectance, inlined for this shape."""
+        """A diffuse reflectance of the mesh_attribute vertex_color (VERTEX_COLOR): the PLY's vertex colours
+        (service/scene/plycolors.py: floats linear, as Mitsuba takes them; integers as sRGB bytes, where Mitsuba
+        takes them raw: a warning) times a white reflectance, inlined for this shape."""
         m = materials.get(out["material"]) if isinstance(out["material"], str) else out["material"]
         if not (isinstance(m, dict) and m.get("type") == "diffuse" and m.get("reflectance") == VERTEX_COLOR):
             return
         if obj.type != "ply":
             raise ImportRefused(f"{obj.label()}: a mesh_attribute vertex_color reflectance needs a ply shape with vertex colours")
         uri = obj.get("filename", None, ("string",))
+        data = self.source.read(uri, obj.label())
         try:
-            ply_vertex_colors(self.source.read(uri, obj.label()))
+            ply_vertex_colors(data)
+            integers = ply_colors_are_integers(data)
         except MeshFileError as e:
             raise ImportRefused(f"{obj.label()}: mesh_attribute vertex_color: {e}") from None
+        if integers:
+            self.ctx.warn(
+                obj,
+                f"'{uri}' has integer vertex colours: clfarm decodes them as sRGB bytes (0-255 to [0, 1]); Mitsuba 3 takes "
+                "them raw (255: a reflectance of 255)",
+            )
         out["material"] = {**m, "reflectance": [1.0, 1.0, 1.0]}
         out["vertex_colors"] = True
 

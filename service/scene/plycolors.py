@@ -2,17 +2,21 @@
 
 A mesh with ``vertex_colors: true`` (service/scene/shapes.py) takes its PLY file's per-vertex
 ``red``/``green``/``blue`` (or ``r``/``g``/``b``, or ``diffuse_red``/``diffuse_green``/``diffuse_blue``)
-as its ``colors``. How the numbers are read, as Mitsuba 3's PLY loader reads them (its integer
-properties are normalized and gamma-decoded):
+as its ``colors``. How the numbers are read (a decision: the PLY format says nothing of colour spaces):
 
-* integer properties (``uchar`` 0-255, the common case, also ``ushort`` …) are sRGB-encoded: divided by
-  the type's maximum, then decoded to linear RGB by the sRGB transfer function (IEC 61966-2-1);
+* integer properties (``uchar`` 0-255, the common case, also ``ushort`` …) are display colours, as the
+  tools that write them mean them (MeshLab, photogrammetry and scanner software, Blender's exporter by
+  default): sRGB-encoded, so divided by the type's maximum, then decoded to linear RGB by the sRGB
+  transfer function (IEC 61966-2-1);
 * ``float``/``double`` properties are linear RGB already, clamped to [0, 1].
 
-glTF's COLOR_0, by contrast, is linear in the file (service/importers/gltf.py). The colours are
-the file's vertices' in the file's order, which is the order both mesh readers keep, so that
-``colors[i]`` belongs to ``vertices[i]``. Binary PLY is read with numpy in place (the vertex
-element's record, located from the header), ASCII PLY by one parse of the vertex lines.
+Mitsuba 3 (3.9.1) takes a PLY's colours as the numbers they are: floats as linear RGB, as here, and
+integers raw (a uchar 255 is a reflectance of 255; it warns that it expects [0, 1]); the importer
+says so when it maps such a file (service/importers/mitsuba.py). glTF's COLOR_0 is linear in its file
+(service/importers/gltf.py). The colours are the file's vertices' in the file's order, which is the
+order both mesh readers keep, so that ``colors[i]`` belongs to ``vertices[i]``. Binary PLY is read
+with numpy in place (the vertex element's record, located from the header), ASCII PLY by one parse
+of the vertex lines.
 """
 
 from __future__ import annotations
@@ -43,6 +47,13 @@ def ply_vertex_colors(data: bytes, n_vertices: int | None = None) -> np.ndarray:
     if n_vertices is not None and len(rgb) != n_vertices:
         raise MeshFileError(f"the PLY file has {len(rgb)} vertex colours for {n_vertices} vertices")
     return rgb
+
+
+def ply_colors_are_integers(data: bytes) -> bool:
+    """Whether the PLY file's vertex colour properties are of an integer type (read as sRGB bytes)."""
+    fmt, elements, _ = _ply_header(data)
+    _, _, props = _vertex_element(elements)
+    return any(np.issubdtype(_ply_type(props[c][0], "<"), np.integer) for c in _color_columns(props))
 
 
 def _decoded(columns: list[np.ndarray]) -> np.ndarray:

@@ -109,8 +109,8 @@ class Mesh(ShapeBase):
     vertex_colors: bool = Field(
         default=False,
         description="with a PLY `file` or `asset`: take its vertices' red, green, blue as `colors` (integer types such as "
-        "uchar are sRGB-encoded, decoded to linear as Mitsuba does; float types are linear); false: the file's colours "
-        "are ignored",
+        "uchar are read as sRGB-encoded display colours and decoded to linear; float types are linear); false: the file's "
+        "colours are ignored",
     )
     file: str | None = Field(default=None, max_length=4096, description="OBJ or PLY path, relative to the scene file")
     asset: Sha256 | None = Field(default=None, description="sha256 of an uploaded OBJ or PLY asset")
