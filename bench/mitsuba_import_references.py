@@ -259,7 +259,8 @@ ROUGH = """<scene version="3.0.0">
 
 # The approximated plugins, and roughdielectric: plastic (rough_plastic of alpha 1e-4), roughplastic
 # (clfarm's diffuse term takes the smooth coat's Fresnel transmittance), an emitting disk (a 256-triangle fan of its
-# area until clfarm had an exact disk) and a rough glass sphere, lit by an area light and a constant environment (rough glass under delta lights: ROUGH_GLASS).
+# area until clfarm had an exact disk) and a rough glass sphere, lit by an area light and a constant environment
+# (rough glass under delta lights: ROUGH_GLASS).
 APPROXIMATED = """<scene version="3.0.0">
     <integrator type="path"><integer name="max_depth" value="8"/></integrator>
     <sensor type="perspective">
