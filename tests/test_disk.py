@@ -121,8 +121,9 @@ def test_checkerboard_lies_at_the_polar_uv_of_mitsubas_disk():
 R, Z, L, RHO = 0.5, 1.0, 4.0, 0.5
 
 
-def view_factor(rho):
-    return 0.5 * (1.0 - (Z**2 + rho**2 - R**2) / np.sqrt((Z**2 + rho**2 + R**2) ** 2 - 4.0 * rho**2 * R**2))
+def view_factor(rho, r=R):
+    """From a floor point rho off the axis, of a coaxial parallel disk of radius r at height Z."""
+    return 0.5 * (1.0 - (Z**2 + rho**2 - r**2) / np.sqrt((Z**2 + rho**2 + r**2) ** 2 - 4.0 * rho**2 * r**2))
 
 
 def lamp_scene(integrator="path", cam=None, spp=64, width=16, film=1.2):
@@ -195,3 +196,26 @@ def test_a_disk_moving_while_the_shutter_is_open_is_refused():
     assert any("shapes[0].transform: at frame 1 a disk moves while the shutter is open" in m for m in e.value.messages), e.value.messages
     d["camera"].pop("shutter")  # a still frame of the same animation: a disk may move from frame to frame
     validate_scene(d)
+
+
+def test_a_textured_disk_light_is_the_same_seen_and_sampled():
+    """emission_texture on a disk: next-event estimation looks it up at the sampled point's polar (u, v)
+    (light_emission_scale), BSDF sampling where its rays hit (surface_emission). Two checks along u = r:
+    red within half the radius, blue outside, so the floor's red is the inner disk's view factor and its
+    blue the ring's, pixel by pixel."""
+    from tests.test_lights_closed_form import render
+
+    red, blue = np.array([1.0, 0.2, 0.2]), np.array([0.2, 0.2, 1.0])
+    tex = {"type": "checkerboard", "color0": red.tolist(), "color1": blue.tolist(), "checks": [2, 1]}
+    w, film = 8, 1.6
+    d = lamp_scene(spp=128, width=w, film=film)
+    d["shapes"][1]["emission_texture"] = tex
+    nee = render(d)[..., :3]
+    d["integrator"]["spp"] = 1024
+    bsdf = render(d, prelude="#define PATH_BSDF_ONLY 1")[..., :3]
+    c = ((np.arange(w) + 0.5) / w * 2 - 1) * film / 2
+    rho = np.hypot(c[None, :], c[:, None])[..., None]
+    inner = view_factor(rho, R / 2)
+    want = RHO * L * (red * inner + blue * (view_factor(rho) - inner))
+    np.testing.assert_allclose(nee, want, rtol=0.06)
+    np.testing.assert_allclose(bsdf.mean(axis=(0, 1)), want.mean(axis=(0, 1)), rtol=0.04)
