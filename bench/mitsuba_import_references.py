@@ -290,7 +290,8 @@ APPROXIMATED = """<scene version="3.0.0">
 </scene>
 """
 
-# Disks and PLY vertex colours: a disk with a checkerboard at Mitsuba's polar (u, v) (to_uv: 4 x 6 checks), an
+# Disks and PLY vertex colours: a disk with a checkerboard at Mitsuba's polar (u, v) (to_uv: 4 x 6 checks), one with a
+# bitmap (its rows along v = phi / 2 pi, twice round under to_uv), an
 # elliptic disk (a non-uniform scale) as a one-sided area light turned downward by flip_normals, and a PLY quad whose
 # float vertex colours are a diffuse reflectance (mesh_attribute vertex_color: linear for both; Mitsuba 3.9.1 takes
 # uchar colours raw, 255 a reflectance of 255, where clfarm decodes sRGB bytes).
@@ -318,6 +319,12 @@ DISKS = """<scene version="3.0.0">
         <boolean name="flip_normals" value="true"/>
         <transform name="to_world"><scale x="0.9" y="0.5" z="1"/><rotate x="1" angle="-90"/><translate y="2.5"/></transform>
         <emitter type="area"><rgb name="radiance" value="8, 7.5, 7"/></emitter>
+    </shape>
+    <shape type="disk">
+        <transform name="to_world"><scale value="0.45"/><rotate x="1" angle="-20"/><translate x="-0.1" y="1.2" z="-1"/></transform>
+        <bsdf type="diffuse"><texture type="bitmap" name="reflectance">
+            <string name="filename" value="textures/corners.png"/><string name="filter_type" value="nearest"/>
+            <transform name="to_uv"><scale x="1" y="2"/></transform></texture></bsdf>
     </shape>
     <shape type="ply">
         <string name="filename" value="meshes/colorquad.ply"/>

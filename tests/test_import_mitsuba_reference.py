@@ -94,3 +94,12 @@ def test_channel_means_agree(ours_and_reference):
 def test_16x16_block_errors_are_noise_sized(ours_and_reference):
     name, ours, ref, _ = ours_and_reference
     assert_blocks_agree(name, ours, ref, _bounds(name)["blocks_mean"], _bounds(name)["blocks_max"])
+
+
+def test_disks_textures_lie_where_mitsubas_do():
+    """The disks' pictures at 8x8 blocks, where a bitmap turned the wrong way round the disk (Mitsuba's image
+    row 0 at v = 0, clfarm's at v = 1) shows as a 13 % block (measured) and the right one stays under 2 %."""
+    spp, _ = SCENES["disks"]
+    result, _ = import_path(FOLDER / "disks.xml", options=Options(spp=spp))
+    image, _ = render_frame(validate_scene(result.scene), AssetSource(base_dir=FOLDER))
+    assert_blocks_agree("disks", image.rgba[..., :3].astype(np.float64), _reference("disks"), 0.01, 0.04, k=8)

@@ -17,7 +17,8 @@ integrator. This module places the rest:
 * shapes ``obj``/``ply`` (the file copied beside the scene), ``rectangle``
   (the same [−1, 1]² in z = 0 as clfarm's; a textured one becomes a two-triangle
   mesh with Mitsuba's (u, v) for its bitmap), ``cube`` (box [−1, 1]³),
-  ``sphere`` (center, radius), ``disk`` (clfarm's exact disk: the same unit disk and polar (u, v)), each
+  ``sphere`` (center, radius), ``disk`` (clfarm's exact disk: the same unit disk and polar (u, v); with a
+  bitmap mirrored in its own y, v → 1 − v, for the bitmap's turned rows), each
   with ``to_world`` as a matrix step and ``flip_normals``; the shape's BSDF
   (a shape without one gets Mitsuba's default: one-sided diffuse 0.5, black on an emitter) and an
   ``area`` emitter as the shape's one-sided ``emission``.
@@ -197,8 +198,10 @@ class _MitsubaImport:
             elif t in ("cube", "sphere"):
                 self.ctx.warn(obj, f"textured: clfarm's {t} parameterises (u, v) differently from Mitsuba's; the texture lies differently")
             elif t == "disk":
-                # the same (u, v) = (r, phi / 2 pi); Mitsuba's image row 0 lies at v = 0, clfarm's at v = 1
-                self.ctx.warn(obj, "textured: Mitsuba's image row 0 lies at v = 0, clfarm's at v = 1: the picture runs the other way round")
+                # The same (u, v) = (r, phi / 2 pi), but Mitsuba's image row 0 lies at v = 0, clfarm's at v = 1. The
+                # disk mirrored in its own y (the same disk, the same front: the mirror keeps +z) holds v' = 1 - v, which
+                # the bitmap's offset turns back, as for a rectangle's or an OBJ's turned v (mitsuba_plugins.texture).
+                out["transform"] = [{"matrix": _rows(m @ np.diag([1.0, -1.0, 1.0, 1.0]))}]
         for tag in ("medium", "sensor"):
             if obj.children_of(tag):
                 raise ImportRefused(f"{obj.children_of(tag)[0].label()}: a <{tag}> inside a shape is not supported")

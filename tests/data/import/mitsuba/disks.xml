@@ -23,6 +23,12 @@
         <transform name="to_world"><scale x="0.9" y="0.5" z="1"/><rotate x="1" angle="-90"/><translate y="2.5"/></transform>
         <emitter type="area"><rgb name="radiance" value="8, 7.5, 7"/></emitter>
     </shape>
+    <shape type="disk">
+        <transform name="to_world"><scale value="0.45"/><rotate x="1" angle="-20"/><translate x="-0.1" y="1.2" z="-1"/></transform>
+        <bsdf type="diffuse"><texture type="bitmap" name="reflectance">
+            <string name="filename" value="textures/corners.png"/><string name="filter_type" value="nearest"/>
+            <transform name="to_uv"><scale x="1" y="2"/></transform></texture></bsdf>
+    </shape>
     <shape type="ply">
         <string name="filename" value="meshes/colorquad.ply"/>
         <bsdf type="diffuse"><texture type="mesh_attribute" name="reflectance">
