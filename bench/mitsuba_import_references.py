@@ -4,7 +4,7 @@
 tests/data/import/mitsuba/*.xml, Mitsuba 3.9.1's render (variant scalar_rgb,
 the scene's own film, ``--spp`` samples, 1024 by default; ``rough`` was made with
 ``--only rough --spp 4096``, its glossy highlights being the noisiest, ``plastic`` with
-``--only plastic --spp 4096``) as ``NAME.exr`` beside it;
+``--only plastic --spp 4096``, ``rough_plastic`` with ``--only rough_plastic --spp 4096``) as ``NAME.exr`` beside it;
 tests/test_import_mitsuba_reference.py imports each XML, renders it with clfarm and
 compares. ``cornell_box.xml`` is ``mi.cornell_box()`` written out as XML by
 `dict_to_xml` (Mitsuba 3.9.1 has no XML writer of its own), at 64×64; the
@@ -258,10 +258,10 @@ ROUGH = """<scene version="3.0.0">
 </scene>
 """
 
-# The approximated plugins, once: disk (a 256-triangle fan of its area), beside plugins exact now: plastic (once a
-# rough_plastic of alpha 1e-4), roughplastic (its rough coat's transmittance tabulated as Mitsuba's; ROUGH_PLASTIC holds
-# more) and a rough glass sphere, lit by an area light and a constant environment (rough glass under delta lights:
-# ROUGH_GLASS).
+# The plugins once approximated, and a rough glass sphere, lit by an area light and a constant environment (rough
+# glass under delta lights: ROUGH_GLASS): plastic (once a rough_plastic of alpha 1e-4), roughplastic (once lit through
+# the smooth coat's Fresnel transmittance; ROUGH_PLASTIC holds more) and an emitting disk (once a 256-triangle fan of
+# its area), all exact now.
 APPROXIMATED = """<scene version="3.0.0">
     <integrator type="path"><integer name="max_depth" value="8"/></integrator>
     <sensor type="perspective">
@@ -365,6 +365,74 @@ ROUGH_PLASTIC = """<scene version="3.0.0">
     </shape>
     <emitter type="constant"><rgb name="radiance" value="0.15"/></emitter>
 </scene>
+"""
+
+# Disks and PLY vertex colours: a disk with a checkerboard at Mitsuba's polar (u, v) (to_uv: 4 x 6 checks), one with a
+# bitmap (its rows along v = phi / 2 pi, twice round under to_uv), an
+# elliptic disk (a non-uniform scale) as a one-sided area light turned downward by flip_normals, and a PLY quad whose
+# float vertex colours are a diffuse reflectance (mesh_attribute vertex_color: linear for both; Mitsuba 3.9.1 takes
+# uchar colours raw, 255 a reflectance of 255, where clfarm decodes sRGB bytes).
+DISKS = """<scene version="3.0.0">
+    <integrator type="path"><integer name="max_depth" value="6"/></integrator>
+    <sensor type="perspective">
+        <float name="fov" value="45"/>
+        <transform name="to_world"><lookat origin="0, 2.2, 4" target="0, 0.4, 0" up="0, 1, 0"/></transform>
+        <sampler type="independent"><integer name="sample_count" value="64"/></sampler>
+        <film type="hdrfilm"><integer name="width" value="48"/><integer name="height" value="32"/>
+            <rfilter type="box"/></film>
+    </sensor>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="4"/><rotate x="1" angle="-90"/></transform>
+        <bsdf type="diffuse"><rgb name="reflectance" value="0.5, 0.5, 0.5"/></bsdf>
+    </shape>
+    <shape type="disk">
+        <transform name="to_world"><scale value="0.7"/><rotate z="1" angle="30"/><rotate x="1" angle="-60"/>
+            <translate x="-0.9" y="0.7" z="0"/></transform>
+        <bsdf type="diffuse"><texture type="checkerboard" name="reflectance">
+            <rgb name="color0" value="0.8, 0.1, 0.1"/><rgb name="color1" value="0.1, 0.2, 0.8"/>
+            <transform name="to_uv"><scale x="2" y="3"/></transform></texture></bsdf>
+    </shape>
+    <shape type="disk">
+        <boolean name="flip_normals" value="true"/>
+        <transform name="to_world"><scale x="0.9" y="0.5" z="1"/><rotate x="1" angle="-90"/><translate y="2.5"/></transform>
+        <emitter type="area"><rgb name="radiance" value="8, 7.5, 7"/></emitter>
+    </shape>
+    <shape type="disk">
+        <transform name="to_world"><scale value="0.45"/><rotate x="1" angle="-20"/><translate x="-0.1" y="1.2" z="-1"/></transform>
+        <bsdf type="diffuse"><texture type="bitmap" name="reflectance">
+            <string name="filename" value="textures/corners.png"/><string name="filter_type" value="nearest"/>
+            <transform name="to_uv"><scale x="1" y="2"/></transform></texture></bsdf>
+    </shape>
+    <shape type="ply">
+        <string name="filename" value="meshes/colorquad.ply"/>
+        <bsdf type="diffuse"><texture type="mesh_attribute" name="reflectance">
+            <string name="name" value="vertex_color"/></texture></bsdf>
+    </shape>
+    <emitter type="constant"><rgb name="radiance" value="0.2"/></emitter>
+</scene>
+"""
+
+COLORQUAD_PLY = """ply
+format ascii 1.0
+element vertex 4
+property float x
+property float y
+property float z
+property float nx
+property float ny
+property float nz
+property float red
+property float green
+property float blue
+element face 2
+property list uchar int vertex_indices
+end_header
+0.3 0 0.2 0 0 1 0.9 0.05 0.02
+1.6 0 0.2 0 0 1 0.03 0.6 0.05
+1.6 1.2 0.2 0 0 1 0.05 0.1 0.9
+0.3 1.2 0.2 0 0 1 0.8 0.75 0.05
+3 0 1 2
+3 0 2 3
 """
 
 # Rough glass lit by delta emitters only (a point light behind it, a spot and a sun) in front of a wall: what
@@ -507,6 +575,7 @@ def write_scenes() -> None:
     (FOLDER / "meshes").mkdir(parents=True, exist_ok=True)
     (FOLDER / "meshes" / "tetra.obj").write_text(TETRA_OBJ)
     (FOLDER / "meshes" / "quad.ply").write_text(QUAD_PLY)
+    (FOLDER / "meshes" / "colorquad.ply").write_text(COLORQUAD_PLY)
     (FOLDER / "meshes" / "uvquad.obj").write_text(UVQUAD_OBJ)
     (FOLDER / "textures").mkdir(exist_ok=True)
     write_corners_png(FOLDER / "textures" / "corners.png")
@@ -519,6 +588,7 @@ def write_scenes() -> None:
     (FOLDER / "approximated.xml").write_text(APPROXIMATED)
     (FOLDER / "plastic.xml").write_text(PLASTIC)
     (FOLDER / "rough_plastic.xml").write_text(ROUGH_PLASTIC)
+    (FOLDER / "disks.xml").write_text(DISKS)
     (FOLDER / "rough_glass.xml").write_text(ROUGH_GLASS)
     (FOLDER / "textured.xml").write_text(TEXTURED)
     (FOLDER / "metals.xml").write_text(METALS)

@@ -5,15 +5,17 @@ NAME.xml beside it, made by ``python -m bench.mitsuba_import_references``. Toget
 hold every plugin docs/import.md calls supported: sensors perspective (cornell_box, metals,
 glass, textured, wrap, normalmap), thinlens (rough), orthographic (ortho_envmap); rfilters box,
 tent, gaussian, mitchell (rough), catmullrom (ortho_envmap); shapes rectangle, cube, sphere,
-obj, ply; BSDFs diffuse one- and two-sided, conductor (presets, eta/k, the default mirror),
+obj, ply, disk (disks: a checkerboard at its polar (u, v), an elliptic one-sided emitter turned
+by flip_normals; and a ply quad's float vertex colours as a mesh_attribute reflectance); BSDFs
+diffuse one- and two-sided, conductor (presets, eta/k, the default mirror),
 roughconductor, roughdielectric, thindielectric (rough), dielectric (glass), roughplastic
 (rough_plastic: linear and nonlinear, three roughnesses, a tinted coat; and approximated),
 plastic (plastic: Mitsuba's default and nonlinear, a tinted coat, a bitmap and a twosided
 checkerboard diffuse_reflectance; its reference at 4096 spp),
 roughdielectric under point, spot and directional emitters (rough_glass),
-normalmap (normalmap: approximated, its warning expected); the approximated disk beside a
-plastic, a roughplastic and a roughdielectric (approximated: bounds of their own, under an area
-light and an environment, see below); textures bitmap (textured; wrap:
+normalmap (normalmap: approximated, its warning expected); the once approximated plastic,
+roughplastic and emitting disk beside a roughdielectric (approximated: bounds of their own,
+under an area light and an environment, see below); textures bitmap (textured; wrap:
 repeat / mirror / clamp under a to_uv scale and translation, nearest and bilinear) and
 checkerboard; emitters area, point, constant, spot and directional (rough), envmap
 (ortho_envmap); and Mitsuba's own ``cornell_box``. The references are stored, so nothing here
@@ -49,12 +51,13 @@ SCENES = {
     "wrap": (64, []),
     "normalmap": (128, ["the tangent frame"]),
     "plastic": (384, []),
-    "approximated": (256, ["256-triangle fan"]),
     "rough_plastic": (256, []),
+    "disks": (512, []),
+    "approximated": (256, []),
 }
-# The approximated scene's bounds: what its approximations measured against Mitsuba (docs/import.md: means
-# 1.0006 / 1.0027 / 1.0026 at 256 spp, blocks 0.0042 / 0.0142, with the plastic then a GGX coat of alpha 1e-4, exact
-# now), with the noise of 256 spp on top.
+# The approximated scene's bounds (its name is from when its plugins were approximations): what it measured against
+# Mitsuba (docs/import.md: means 1.0006 / 1.0027 / 1.0026 at 256 spp, blocks 0.0042 / 0.0142, with the plastic then a
+# GGX coat of alpha 1e-4 and the disk a fan), with the noise of 256 spp on top.
 APPROXIMATED_BOUNDS = {"means_rtol": 0.01, "blocks_mean": 0.01, "blocks_max": 0.04}
 EXACT_BOUNDS = {"means_rtol": 5e-3, "blocks_mean": 0.005, "blocks_max": 0.04}
 
@@ -97,3 +100,12 @@ def test_channel_means_agree(ours_and_reference):
 def test_16x16_block_errors_are_noise_sized(ours_and_reference):
     name, ours, ref, _ = ours_and_reference
     assert_blocks_agree(name, ours, ref, _bounds(name)["blocks_mean"], _bounds(name)["blocks_max"])
+
+
+def test_disks_textures_lie_where_mitsubas_do():
+    """The disks' pictures at 8x8 blocks, where a bitmap turned the wrong way round the disk (Mitsuba's image
+    row 0 at v = 0, clfarm's at v = 1) shows as a 13 % block (measured) and the right one stays under 2 %."""
+    spp, _ = SCENES["disks"]
+    result, _ = import_path(FOLDER / "disks.xml", options=Options(spp=spp))
+    image, _ = render_frame(validate_scene(result.scene), AssetSource(base_dir=FOLDER))
+    assert_blocks_agree("disks", image.rgba[..., :3].astype(np.float64), _reference("disks"), 0.01, 0.04, k=8)

@@ -17,7 +17,8 @@ integrator. This module places the rest:
 * shapes ``obj``/``ply`` (the file copied beside the scene), ``rectangle``
   (the same [−1, 1]² in z = 0 as clfarm's; a textured one becomes a two-triangle
   mesh with Mitsuba's (u, v) for its bitmap), ``cube`` (box [−1, 1]³),
-  ``sphere`` (center, radius), ``disk`` (a 256-triangle fan of the disk's area, warning), each
+  ``sphere`` (center, radius), ``disk`` (clfarm's exact disk: the same unit disk and polar (u, v); with a
+  bitmap mirrored in its own y, v → 1 − v, for the bitmap's turned rows), each
   with ``to_world`` as a matrix step and ``flip_normals``; the shape's BSDF
   (a shape without one gets Mitsuba's default: one-sided diffuse 0.5, black on an emitter) and an
   ``area`` emitter as the shape's one-sided ``emission``.
@@ -38,17 +39,14 @@ from ..scene import Limits
 from ..scene.interpolation import polar_decomposition, quaternion_matrix
 from ..scene.lights import ENVMAP_FORMATS
 from ..scene.meshfile import MeshFileError, load_mesh
+from ..scene.plycolors import ply_colors_are_integers, ply_vertex_colors
 from .errors import ImportRefused
 from .mitsuba_objects import Obj, build
-from .mitsuba_plugins import Context, bsdf, integrator, rfilter, rgb
+from .mitsuba_plugins import VERTEX_COLOR, Context, bsdf, integrator, rfilter, rgb
 from .mitsuba_xml import read_scene
 from .result import Bounds, FileEntry, ImportResult, Options, apply_options, ensure_light, framing_camera
 from .sources import Source, confine
 
-DISK_SEGMENTS = 256
-# The fan's corners lie on a circle this much wider than the disk, so that its area is the disk's
-# (pi r^2 = N/2 R^2 sin(2 pi / N)): an emitting disk keeps its power; its rim strays < 0.01 % of r.
-DISK_FAN_RADIUS = math.sqrt(2.0 * math.pi / (DISK_SEGMENTS * math.sin(2.0 * math.pi / DISK_SEGMENTS)))
 TOP_LEVEL = ("shape", "bsdf", "texture", "emitter", "sensor", "integrator", "medium")
 
 
@@ -105,6 +103,9 @@ class _MitsubaImport:
                 lights.append(self._emitter(obj, len(shapes)))
         if len(shapes) > self.limits.max_shapes:
             raise ImportRefused(f"{self.label}: {len(shapes)} shapes exceed the limit max_shapes={self.limits.max_shapes}")
+        for m in materials.values():  # a vertex-colour material's shapes hold their own copies (_vertex_colors)
+            if m.get("reflectance") == VERTEX_COLOR:
+                m["reflectance"] = [1.0, 1.0, 1.0]
         scene: dict = {"name": posixpath.basename(self.label)[:200], "materials": materials, "shapes": shapes, "lights": lights}
         sensors = [o for o in objects if o.tag == "sensor"]
         integ = [o for o in objects if o.tag == "integrator"]
@@ -160,12 +161,9 @@ class _MitsubaImport:
             r = radius * s.max()
             self.bounds.add([c - r, c + r])
         elif t == "disk":
-            a = np.linspace(0.0, 2.0 * math.pi, DISK_SEGMENTS, endpoint=False)
-            verts = [[0.0, 0.0, 0.0]] + [[DISK_FAN_RADIUS * math.cos(x), DISK_FAN_RADIUS * math.sin(x), 0.0] for x in a]
-            tris = [[0, 1 + i, 1 + (i + 1) % DISK_SEGMENTS] for i in range(DISK_SEGMENTS)]
-            out = {"type": "mesh", "vertices": verts, "indices": tris, "transform": [{"matrix": _rows(m)}]}
-            self.ctx.warn(obj, f"tessellated into a {DISK_SEGMENTS}-triangle fan of the same area")
-            self.bounds.add(_apply(m, verts))
+            out = {"type": "disk", "transform": [{"matrix": _rows(m)}]}  # Mitsuba's unit disk under to_world, exact
+            a = np.linspace(0.0, 2.0 * math.pi, 16, endpoint=False)
+            self.bounds.add(_apply(m, np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], 1) / math.cos(math.pi / 16)))
         else:
             raise ImportRefused(f"{obj.label()}: the shape plugin '{t}' is not supported (obj, ply, rectangle, cube, sphere, disk)")
         if obj.get("flip_normals", False, ("boolean",)):
@@ -186,6 +184,7 @@ class _MitsubaImport:
             # Mitsuba's default BSDF: one-sided diffuse 0.5, or black on an emitter (src/render/shape.cpp)
             grey = 0.0 if "emission" in out else 0.5
             out["material"] = {"type": "diffuse", "reflectance": [grey] * 3, "two_sided": False}
+        self._vertex_colors(obj, out, materials)
         if _bitmap_textured(out["material"], materials):
             if t == "rectangle":
                 # Mitsuba's rectangle has v = (y + 1)/2 with image row 0 at v = 0; clfarm's row 0 is at v = 1.
@@ -196,12 +195,42 @@ class _MitsubaImport:
                     # Mitsuba's normal map y runs along N × dp/du = +y; the turned v runs along −y, so
                     # clfarm's derived bitangent would too: the tangents say Mitsuba's frame (w = +1)
                     out["tangents"] = [[1, 0, 0, 1]] * 4
-            elif t in ("cube", "sphere", "disk"):
+            elif t in ("cube", "sphere"):
                 self.ctx.warn(obj, f"textured: clfarm's {t} parameterises (u, v) differently from Mitsuba's; the texture lies differently")
+            elif t == "disk":
+                # The same (u, v) = (r, phi / 2 pi), but Mitsuba's image row 0 lies at v = 0, clfarm's at v = 1. The
+                # disk mirrored in its own y (the same disk, the same front: the mirror keeps +z) holds v' = 1 - v, which
+                # the bitmap's offset turns back, as for a rectangle's or an OBJ's turned v (mitsuba_plugins.texture).
+                out["transform"] = [{"matrix": _rows(m @ np.diag([1.0, -1.0, 1.0, 1.0]))}]
         for tag in ("medium", "sensor"):
             if obj.children_of(tag):
                 raise ImportRefused(f"{obj.children_of(tag)[0].label()}: a <{tag}> inside a shape is not supported")
         return out
+
+    def _vertex_colors(self, obj: Obj, out: dict, materials: dict) -> None:
+        """A diffuse reflectance of the mesh_attribute vertex_color (VERTEX_COLOR): the PLY's vertex colours
+        (service/scene/plycolors.py: floats linear, as Mitsuba takes them; integers as sRGB bytes, where Mitsuba
+        takes them raw: a warning) times a white reflectance, inlined for this shape."""
+        m = materials.get(out["material"]) if isinstance(out["material"], str) else out["material"]
+        if not (isinstance(m, dict) and m.get("type") == "diffuse" and m.get("reflectance") == VERTEX_COLOR):
+            return
+        if obj.type != "ply":
+            raise ImportRefused(f"{obj.label()}: a mesh_attribute vertex_color reflectance needs a ply shape with vertex colours")
+        uri = obj.get("filename", None, ("string",))
+        data = self.source.read(uri, obj.label())
+        try:
+            ply_vertex_colors(data)
+            integers = ply_colors_are_integers(data)
+        except MeshFileError as e:
+            raise ImportRefused(f"{obj.label()}: mesh_attribute vertex_color: {e}") from None
+        if integers:
+            self.ctx.warn(
+                obj,
+                f"'{uri}' has integer vertex colours: clfarm decodes them as sRGB bytes (0-255 to [0, 1]); Mitsuba 3 takes "
+                "them raw (255: a reflectance of 255)",
+            )
+        out["material"] = {**m, "reflectance": [1.0, 1.0, 1.0]}
+        out["vertex_colors"] = True
 
     def _mesh_bounds(self) -> None:
         for uri, fmt, m in self.pending_meshes:
