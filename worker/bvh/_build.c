@@ -72,6 +72,7 @@ typedef struct {
     int width;      /* packet width W */
     int max_leaf;   /* primitives per leaf at most */
     int small_tree; /* trees of at most this many primitives may be one leaf */
+    int par_each;   /* parallelograms cost a packet each in a leaf (trees beyond small_tree) */
     int bins;
     int max_depth;  /* BVH2 depth cap */
     double packet_cost; /* SAH cost of one leaf packet relative to one node test */
@@ -109,9 +110,20 @@ static inline double leaf_cost(const Builder *B, int64_t n) {
 /* Leaves hold one kind: n primitives of which npar are parallelograms, both kinds
  * present, cost (about) a node and two leaves. */
 static inline int is_mixed(int64_t n, int64_t npar) { return npar > 0 && npar < n; }
+/* A leaf of parallelograms in a tree beyond small_tree costs a packet per parallelogram:
+ * they are the walls, floors and box faces of a scene, big and flat, and a leaf of
+ * several spans the room, which every ray in it enters first (entry distance 0) and
+ * tests before the mesh. One wall per leaf has a flat box that the ordered traversal
+ * culls once the ray has hit something nearer: the SAH's "a packet costs what it
+ * culls" does not see that (terrain 100k, gold: 5 walls in one leaf were 8 % of the
+ * render). The Cornell box alone (a small tree) keeps its one leaf of 3 packets. */
+static inline double par_leaf_cost(const Builder *B, int64_t npar) {
+    return B->par_each ? B->packet_cost * (double)npar : leaf_cost(B, npar);
+}
 static inline double leaf_cost2(const Builder *B, int64_t n, int64_t npar) {
+    if (npar == n) return par_leaf_cost(B, n);
     if (!is_mixed(n, npar)) return leaf_cost(B, n);
-    return 1.0 + leaf_cost(B, n - npar) + leaf_cost(B, npar);
+    return 1.0 + leaf_cost(B, n - npar) + par_leaf_cost(B, npar);
 }
 
 static int ceil_log2(int64_t x) {
@@ -672,7 +684,7 @@ static void dp_compute(const Builder *B, const Node2 *N, int64_t nn, Dp *dp) {
         const Node2 *x = &N[n];
         Dp *d = &dp[n];
         double area = box_area(&x->box);
-        double leaf = x->count <= B->max_leaf && !is_mixed(x->count, x->npar) ? area * leaf_cost(B, x->count) : INFINITY;
+        double leaf = x->count <= B->max_leaf && !is_mixed(x->count, x->npar) ? area * leaf_cost2(B, x->count, x->npar) : INFINITY;
         if (IS_LEAF2(x)) {
             for (int j = 1; j <= WIDE; j++) { d->cost[j] = leaf; d->split[j] = 0; }
             d->split[1] = 1;
@@ -811,6 +823,7 @@ static int build_tree(Collapse *C, int64_t n, int32_t *root_ref, Box *root_box, 
     B->depth_seen = 0;
     const int max_leaf = B->max_leaf;
     if (n <= B->small_tree && n > B->max_leaf) B->max_leaf = (int)n;
+    B->par_each = n > B->small_tree;
     int rc = build_bvh2(B, n, threads);
     if (rc < 0) { B->max_leaf = max_leaf; return -1; }
     *bvh2_nodes += B->nnodes;
