@@ -562,6 +562,35 @@ def test_a_leaf_of_both_kinds_is_split_by_kind(dev):
     np.testing.assert_allclose(t[prim >= 0], t0[prim >= 0], rtol=1e-6)
 
 
+def test_room_walls_get_a_leaf_each_in_a_large_tree(dev):
+    """Beyond SMALL_TREE primitives a parallelogram costs the SAH a packet of its own, so the
+    walls around a mesh are leaves of one wall each (flat boxes that the ordered traversal culls
+    behind a nearer hit), not one leaf spanning the room that every ray enters first; the
+    Cornell box alone (a small tree) stays one leaf. The hits are those of the triangle BVH."""
+    box = cornell()
+    assert _walk(build_bvh(box.triangles, None, pairs=box.parallelograms), box.triangles, box.parallelograms, None)[1][LEAF_PAR] == 1
+    d = json.loads((ROOT / "examples" / "cornell-box.json").read_text())
+    d["shapes"] = [s for s in d["shapes"] if s.get("type") != "box"]
+    room = compile_scene(validate_scene(d))
+    rng = np.random.default_rng(5)
+    mesh = (rng.uniform(-0.6, 0.6, (3000, 1, 3)) + rng.normal(scale=0.03, size=(3000, 3, 3))).astype(np.float32)
+    tris = np.concatenate([room.triangles, mesh])
+    pairs = room.parallelograms
+    assert len(pairs) == 6
+    geo = GeometryBuffers.build(tris, None, parallelograms=pairs)
+    seen, kinds = _walk(geo.bvh, tris, pairs, None)
+    assert kinds[LEAF_PAR] == 6 and len(set(seen["par"])) == 6
+    o = np.tile(np.float32([0.0, 0.0, 3.0]), (4000, 1)) + rng.normal(scale=0.3, size=(4000, 3)).astype(np.float32)
+    dirs = (rng.normal(scale=0.4, size=(4000, 3)) - [0, 0, 1]).astype(np.float32)
+    t, _, _, prim = RayQueries(dev, geo).closest(o, dirs)
+    t0, _, _, prim0 = RayQueries(dev, GeometryBuffers.build(tris, None)).closest(o, dirs)
+    hit = prim0 >= 0
+    np.testing.assert_array_equal(prim >= 0, hit)
+    on_mesh = hit & (prim0 >= len(room.triangles))
+    assert on_mesh.mean() > 0.1 and (hit & ~on_mesh).mean() > 0.1  # the mesh and the walls are both hit
+    np.testing.assert_allclose(t[hit], t0[hit], rtol=1e-5)
+
+
 def test_parallelogram_input_is_checked():
     rng = np.random.default_rng(19)
     corners = random_parallelograms(rng, 4)
