@@ -136,9 +136,6 @@ inline void bvh_prefetch(__global const float* restrict nodes, __global const fl
     }
 }
 
-// Ordered traversal. any == 0: closest hit with 0 < t < tmax; on a hit fills
-// *hit and returns true, on a miss *hit is untouched. any == 1: returns at the
-// first hit with 0 < t < tmax (hit unused). `any` is a constant at each call.
 // Any-hit test of a leaf's npk packets of one kind: whether one is hit with t < tmax
 // (always inlined, so that both traversals get the same straight-line code).
 inline __attribute__((always_inline)) bool bvh_leaf_any_hit(__global const float* restrict pk, int npk, int kind,
@@ -156,139 +153,171 @@ inline __attribute__((always_inline)) bool bvh_leaf_any_hit(__global const float
     return false;
 }
 
-inline bool bvh_trace(__global const float* restrict nodes, __global const float* restrict prims, int root,
-                      float3 o, float3 d, float tmax, float time, Hit* hit, const int any) {
-    if (root == BVH_EMPTY_REF || !(tmax > 0.0f)) return false;
-    BvhRay R = bvh_ray(o, d);
-    R.time = time;
-    if (!(R.a > 0.0f)) return false;
-    float tcur = tmax, hu = 0.0f, hv = 0.0f;
-    int prim = 0;
-    bool found = false;
+// A closest-hit walk through the tree, one node or leaf per step (bvh_walk_step), so
+// that a caller can keep two walks in flight and interleave their steps: one walk's
+// node and leaf loads (cache misses on large trees) then overlap the other's
+// arithmetic (integrators/packet_trace.cl). bvh_trace runs one walk to its end.
+typedef struct {
+    BvhRay R;
+    float tcur, hu, hv;  // the closest hit so far (tcur = tmax while none)
+    int prim, found;
+    int ref;             // the node or leaf of the next step
+    int minkey;          // >= 0 when revisiting a node: only children with larger keys
+    int sp;
     int st_ref[BVH_STACK];
     int st_key[BVH_STACK];
-    int sp = 0;
-    int ref = root;
-    int minkey = -1;  // >= 0 when revisiting a node: only children with larger keys
-    for (;;) {
-        bool pop = true;
-        if (ref >= 0) {
-            __global const float* restrict nb = nodes + (size_t)ref * BVH_NODE_FLOATS;
-            float8 tn;
-            int8 m = bvh_node_test(nb, &R, tcur, &tn);
-            const int8 key = (as_int8(tn) & (int8)(0x7FFFFFF8)) | BVH_LANES;
-            if (minkey >= 0) {
-                m &= key > (int8)(minkey);
-                minkey = -1;
-            }
-            const int bits = bvh_bits(m);
-            if (bits) {
-                pop = false;
-                Int8Lanes cl;
-                cl.v = *(__global const int8*)(nb + BVH_CHILD_OFFSET);
-                const int* chs = cl.a;
-                if ((bits & (bits - 1)) == 0) {
-                    ref = chs[bvh_lowest_lane(bits)];
-                } else {
-                    bvh_prefetch(nodes, prims, chs, bits);
-                    Int8Lanes kl;
-                    const int* ks = kl.a;
-                    const int h = __builtin_popcount(bits);
-                    if (h == 2) {
-                        kl.v = key;
-                        int kn = ks[bvh_lowest_lane(bits)], kf = ks[bvh_lowest_lane(bits & (bits - 1))];
-                        if (kf < kn) {
-                            const int tmp = kn;
-                            kn = kf;
-                            kf = tmp;
-                        }
-                        if (sp < BVH_PUSH_LIMIT) {
-                            st_ref[sp] = chs[kf & 7];
-                            st_key[sp] = kf;
-                        } else {
-                            st_ref[sp] = ref | BVH_REVISIT;
-                            st_key[sp] = kn;
-                        }
-                        ++sp;
-                        ref = chs[kn & 7];
+} BvhWalk;
+
+// Start a walk for o + t d, 0 < t < tmax; false if there is nothing to walk (no hit).
+inline __attribute__((always_inline)) bool bvh_walk_begin(BvhWalk* w, int root, float3 o, float3 d, float tmax,
+                                                          float time) {
+    w->tcur = tmax;
+    w->hu = w->hv = 0.0f;
+    w->prim = 0;
+    w->found = 0;
+    w->ref = root;
+    w->minkey = -1;
+    w->sp = 0;
+    if (root == BVH_EMPTY_REF || !(tmax > 0.0f)) return false;
+    w->R = bvh_ray(o, d);
+    w->R.time = time;
+    return w->R.a > 0.0f;
+}
+
+// One step of the ordered traversal: test the node w->ref (descending into its nearest
+// entered child, pushing the others) or the leaf w->ref, then pop if needed. Returns
+// false when the walk is over (w->found, w->tcur, hu, hv, prim: its closest hit).
+inline __attribute__((always_inline)) bool bvh_walk_step(__global const float* restrict nodes,
+                                                         __global const float* restrict prims, BvhWalk* w) {
+    bool pop = true;
+    const int ref = w->ref;
+    if (ref >= 0) {
+        __global const float* restrict nb = nodes + (size_t)ref * BVH_NODE_FLOATS;
+        float8 tn;
+        int8 m = bvh_node_test(nb, &w->R, w->tcur, &tn);
+        const int8 key = (as_int8(tn) & (int8)(0x7FFFFFF8)) | BVH_LANES;
+        if (w->minkey >= 0) {
+            m &= key > (int8)(w->minkey);
+            w->minkey = -1;
+        }
+        const int bits = bvh_bits(m);
+        if (bits) {
+            pop = false;
+            Int8Lanes cl;
+            cl.v = *(__global const int8*)(nb + BVH_CHILD_OFFSET);
+            const int* chs = cl.a;
+            int sp = w->sp;
+            if ((bits & (bits - 1)) == 0) {
+                w->ref = chs[bvh_lowest_lane(bits)];
+            } else {
+                bvh_prefetch(nodes, prims, chs, bits);
+                Int8Lanes kl;
+                const int* ks = kl.a;
+                const int h = __builtin_popcount(bits);
+                if (h == 2) {
+                    kl.v = key;
+                    int kn = ks[bvh_lowest_lane(bits)], kf = ks[bvh_lowest_lane(bits & (bits - 1))];
+                    if (kf < kn) {
+                        const int tmp = kn;
+                        kn = kf;
+                        kf = tmp;
+                    }
+                    if (sp < BVH_PUSH_LIMIT) {
+                        w->st_ref[sp] = chs[kf & 7];
+                        w->st_key[sp] = kf;
                     } else {
-                        kl.v = bvh_sort8(m ? key : (int8)(BVH_KEY_MISS));
-                        if (sp + h - 1 <= BVH_PUSH_LIMIT) {
-                            for (int i = h - 1; i >= 1; --i) {
-                                st_ref[sp] = chs[ks[i] & 7];
-                                st_key[sp] = ks[i];
-                                ++sp;
-                            }
-                        } else {
-                            st_ref[sp] = ref | BVH_REVISIT;
-                            st_key[sp] = ks[0];
+                        w->st_ref[sp] = ref | BVH_REVISIT;
+                        w->st_key[sp] = kn;
+                    }
+                    ++sp;
+                    w->ref = chs[kn & 7];
+                } else {
+                    kl.v = bvh_sort8(m ? key : (int8)(BVH_KEY_MISS));
+                    if (sp + h - 1 <= BVH_PUSH_LIMIT) {
+                        for (int i = h - 1; i >= 1; --i) {
+                            w->st_ref[sp] = chs[ks[i] & 7];
+                            w->st_key[sp] = ks[i];
                             ++sp;
                         }
-                        ref = chs[ks[0] & 7];
+                    } else {
+                        w->st_ref[sp] = ref | BVH_REVISIT;
+                        w->st_key[sp] = ks[0];
+                        ++sp;
                     }
+                    w->ref = chs[ks[0] & 7];
                 }
+                w->sp = sp;
+            }
+        }
+    } else {
+        const int code = ~ref;
+        const int npk = LEAF_PACKETS(code);
+        const int kind = LEAF_KIND(code);
+        __global const float* restrict pk = LEAF_PRIMS(prims, code);
+        if (kind == LEAF_TRI) {
+            for (int i = 0; i < npk; ++i, pk += TRI_ROWS * GEOM_PACKET_W)
+                w->found |= tri_packet_closest(pk, w->R.o, w->R.d, w->R.dsc, &w->tcur, &w->hu, &w->hv, &w->prim);
+        } else if (kind == LEAF_PAR) {
+            const ParLeafHit h = par_leaf_closest(pk, npk, w->R.o, w->R.d, w->R.dsc, w->tcur);
+            if (h.found) {
+                w->found = 1;
+                w->tcur = h.t;
+                w->hu = h.u;
+                w->hv = h.v;
+                w->prim = h.prim;
             }
         } else {
-            const int code = ~ref;
-            const int npk = LEAF_PACKETS(code);
-            const int kind = LEAF_KIND(code);
-            __global const float* restrict pk = LEAF_PRIMS(prims, code);
-            if (any) {
-                if (bvh_leaf_any_hit(pk, npk, kind, &R, tmax)) return true;
-            } else if (kind == LEAF_TRI) {
-                for (int i = 0; i < npk; ++i, pk += TRI_ROWS * GEOM_PACKET_W)
-                    found |= tri_packet_closest(pk, R.o, R.d, R.dsc, &tcur, &hu, &hv, &prim);
-            } else if (kind == LEAF_PAR) {
-                const ParLeafHit h = par_leaf_closest(pk, npk, R.o, R.d, R.dsc, tcur);
-                if (h.found) {
-                    found = true;
-                    tcur = h.t;
-                    hu = h.u;
-                    hv = h.v;
-                    prim = h.prim;
-                }
-            } else {
-                for (int i = 0; i < npk; ++i, pk += SPH_ROWS * GEOM_PACKET_W)
-                    found |= sph_packet_closest(pk, R.o, R.d, R.a, R.inva, R.time, &tcur, &prim, &hu, &hv);
-            }
-        }
-        if (pop) {
-            const float limit = tcur * BVH_BOX_EXPAND;
-            bool more = false;
-            while (sp > 0) {
-                --sp;
-                const int k = st_key[sp];
-                if (BVH_KEY_DIST(k) <= limit) {
-                    ref = st_ref[sp];
-                    if (ref >= 0 && (ref & BVH_REVISIT)) {
-                        ref ^= BVH_REVISIT;
-                        minkey = k;
-                    }
-                    more = true;
-                    break;
-                }
-            }
-            if (!more) break;
+            for (int i = 0; i < npk; ++i, pk += SPH_ROWS * GEOM_PACKET_W)
+                w->found |= sph_packet_closest(pk, w->R.o, w->R.d, w->R.a, w->R.inva, w->R.time, &w->tcur, &w->prim,
+                                               &w->hu, &w->hv);
         }
     }
-    if (!any && found) {
-        hit->t = tcur;
-        hit->u = hu;
-        hit->v = hv;
-        hit->prim = prim;
+    if (!pop) return true;
+    const float limit = w->tcur * BVH_BOX_EXPAND;
+    int sp = w->sp;
+    while (sp > 0) {
+        --sp;
+        const int k = w->st_key[sp];
+        if (BVH_KEY_DIST(k) <= limit) {
+            int r = w->st_ref[sp];
+            if (r >= 0 && (r & BVH_REVISIT)) {
+                r ^= BVH_REVISIT;
+                w->minkey = k;
+            }
+            w->ref = r;
+            w->sp = sp;
+            return true;
+        }
     }
-    return found;
+    w->sp = 0;
+    return false;
+}
+
+// Closest hit with 0 < t < tmax: on a hit fills *hit and returns true, on a miss *hit is untouched.
+inline bool bvh_trace(__global const float* restrict nodes, __global const float* restrict prims, int root,
+                      float3 o, float3 d, float tmax, float time, Hit* hit) {
+    BvhWalk w;
+    if (!bvh_walk_begin(&w, root, o, d, tmax, time)) return false;
+    while (bvh_walk_step(nodes, prims, &w)) {
+    }
+    if (w.found) {
+        hit->t = w.tcur;
+        hit->u = w.hu;
+        hit->v = w.hv;
+        hit->prim = w.prim;
+    }
+    return w.found;
 }
 
 inline bool bvh_closest(__global const float* restrict nodes, __global const float* restrict prims, int root,
                         float3 o, float3 d, float tmax, Hit* hit) {
-    return bvh_trace(nodes, prims, root, o, d, tmax, 0.0f, hit, 0);
+    return bvh_trace(nodes, prims, root, o, d, tmax, 0.0f, hit);
 }
 
 // bvh_closest at a time over the shutter (moving spheres: geometry/ellipsoid_intersector.cl).
 inline bool bvh_closest_at(__global const float* restrict nodes, __global const float* restrict prims, int root,
                            float3 o, float3 d, float tmax, float time, Hit* hit) {
-    return bvh_trace(nodes, prims, root, o, d, tmax, time, hit, 0);
+    return bvh_trace(nodes, prims, root, o, d, tmax, time, hit);
 }
 
 // Any hit with 0 < t < tmax (shadow rays) at a time over the shutter: children in slot order.

@@ -309,16 +309,35 @@ inline li PT_CLOSEST(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf t
     }
     // per lane
     lf_lanes ox, oy, oz, dx, dy, dz, tm, T, U, V, TS;
-    li_lanes P, A, H;
+    li_lanes P, H;
     ox.v = o.x; oy.v = o.y; oz.v = o.z; dx.v = d.x; dy.v = d.y; dz.v = d.z; tm.v = tmax; TS.v = time;
-    A.v = active;
     T.v = *t; U.v = *u; V.v = *v; P.v = *prim; H.v = hit;
-    for (int l = 0; l < LANES; ++l) {
-        if (!A.a[l]) continue;
-        Hit h;
-        if (bvh_closest_at(g->nodes, g->prims, g->root, (float3)(ox.a[l], oy.a[l], oz.a[l]),
-                           (float3)(dx.a[l], dy.a[l], dz.a[l]), tm.a[l], TS.a[l], &h)) {
-            T.a[l] = h.t; U.a[l] = h.u; V.a[l] = h.v; P.a[l] = h.prim; H.a[l] = -1;
+    // Two walks in flight (geometry/bvh_traverse.cl's BvhWalk), their steps interleaved: while
+    // one waits for a node or leaf packet from memory the other computes. A walk that ends
+    // hands its slot to the next active lane.
+    int todo = lane_bits(active);
+    BvhWalk w0, w1;
+    int l0 = 0, l1 = 0;
+    bool go0 = false, go1 = false;
+    for (;;) {
+        while (!go0 && todo) {
+            l0 = __builtin_ctz(todo);
+            todo &= todo - 1;
+            go0 = bvh_walk_begin(&w0, g->root, (float3)(ox.a[l0], oy.a[l0], oz.a[l0]), (float3)(dx.a[l0], dy.a[l0], dz.a[l0]),
+                                 tm.a[l0], TS.a[l0]);
+        }
+        while (!go1 && todo) {
+            l1 = __builtin_ctz(todo);
+            todo &= todo - 1;
+            go1 = bvh_walk_begin(&w1, g->root, (float3)(ox.a[l1], oy.a[l1], oz.a[l1]), (float3)(dx.a[l1], dy.a[l1], dz.a[l1]),
+                                 tm.a[l1], TS.a[l1]);
+        }
+        if (!go0 && !go1) break;
+        if (go0 && !(go0 = bvh_walk_step(g->nodes, g->prims, &w0)) && w0.found) {
+            T.a[l0] = w0.tcur; U.a[l0] = w0.hu; V.a[l0] = w0.hv; P.a[l0] = w0.prim; H.a[l0] = -1;
+        }
+        if (go1 && !(go1 = bvh_walk_step(g->nodes, g->prims, &w1)) && w1.found) {
+            T.a[l1] = w1.tcur; U.a[l1] = w1.hu; V.a[l1] = w1.hv; P.a[l1] = w1.prim; H.a[l1] = -1;
         }
     }
     *t = T.v; *u = U.v; *v = V.v; *prim = P.v;
