@@ -113,7 +113,10 @@ the rest shading, sampling and the film; within bvh_trace the first row load of 
 takes ~10 % of its samples (memory latency, not arithmetic). Even free traversal would
 make the kernel at most ~2.8x faster, so 2x llvm_ad_rgb needs both a faster traversal
 (hiding node-load latency: two rays in flight per work-item, or sorted secondary rays)
-and cheaper shading.
+and cheaper shading. Since then (docs/benchmarks.md, "Traversal"): the room's walls get a
+leaf each (the wall leaf spanning the room was tested first by every ray) and the per-lane
+queries keep two walks in flight; gold terrain 0.67-0.69x -> 0.74-0.75x, the statues within
+the noise, 2x still far.
 """
 
 from __future__ import annotations
