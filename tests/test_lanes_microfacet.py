@@ -4,7 +4,8 @@ The chi-square tests (test_microfacet.py, test_envmap_sampling.py,
 test_cameras_lens.py) check the scalar build; the path tracer will run these
 functions on 16-lane packets whose lanes take different branches (reflect or
 refract, specular or diffuse lobe, Fresnel mode, above or below the surface). Here
-both builds evaluate the same inputs: GGX visible normals, every new BSDF's
+both builds evaluate the same inputs: GGX and Beckmann visible normals (all lanes, and
+mixed packets of both distributions), every new BSDF's
 sample / eval / pdf, the envmap's sample and pdf, the thin lens, the
 orthographic camera and the concentric disk, built with the path tracer's options (-cl-mad-enable).
 """
@@ -32,7 +33,7 @@ LANE_KERNEL = r"""
 
 #define NV 76
 
-__kernel void lanes_k(float4 wo4, float ax, float ay, __global const float4* u4, int n,
+__kernel void lanes_k(float4 wo4, float ax, float ay, int beckmann_lanes, __global const float4* u4, int n,
                       int env_w, int env_h, __global const float* mc, __global const float* cc, __global const float* pd,
                       __global float4* out) {
     const int base = get_global_id(0) * LANES;
@@ -50,9 +51,11 @@ __kernel void lanes_k(float4 wo4, float ax, float ay, __global const float4* u4,
     wo = v3_sel(e.v < 0.25f, v3(wo.x, wo.y, -wo.z), wo);
     const lv3 wi = square_to_uniform_sphere(v2(b.v, a.v));
     const lf AX = LF(ax), AY = LF(ay);
+    // the distribution per lane (beckmann_lanes: 0 none, 1 every other lane, 2 all): the switch's mixed packets
+    const li BK = beckmann_lanes == 2 ? LI(-1) : (beckmann_lanes == 1 ? b.v > 0.5f : LI(0));
 
-    const lv3 h = ggx_sample_visible(wo_up, u, AX, AY);
-    const lf hp = ggx_visible_pdf(wo_up, h, AX, AY);
+    const lv3 h = microfacet_sample_visible(wo_up, u, AX, AY, BK);
+    const lf hp = microfacet_visible_pdf(wo_up, h, AX, AY, BK);
 
     ConductorFresnel fr;
     fr.mode = e.v < 0.5f ? LI(CONDUCTOR_FRESNEL_IOR) : LI(CONDUCTOR_FRESNEL_F82);
@@ -60,17 +63,17 @@ __kernel void lanes_k(float4 wo4, float ax, float ay, __global const float4* u4,
     fr.c1 = v3_sel(fr.mode == CONDUCTOR_FRESNEL_IOR, v3(LF(3.98f), LF(2.38f), LF(1.60f)), v3(LF(0.8f), LF(0.9f), LF(1.0f)));
     fr.scale = v3_splat(LF(1.0f));
     BsdfSample cs, ds, ps, gs, ts;
-    const li cok = rough_conductor_sample(wo_up, u, AX, AY, &fr, &cs);
-    const lv3 cf = rough_conductor_eval(wo_up, wi, AX, AY, &fr);
-    const lf cp = rough_conductor_pdf(wo_up, wi, AX, AY);
+    const li cok = rough_conductor_sample(wo_up, u, AX, AY, BK, &fr, &cs);
+    const lv3 cf = rough_conductor_eval(wo_up, wi, AX, AY, BK, &fr);
+    const lf cp = rough_conductor_pdf(wo_up, wi, AX, AY, BK);
 
     const lv3 one = v3_splat(LF(1.0f));
-    const li dok = rough_dielectric_sample(wo, ul, u, AX, AY, LF(1.5f), one, one, &ds);
-    const lv3 df = rough_dielectric_eval(wo, wi, AX, AY, LF(1.5f), one, one);
-    const lf dp = rough_dielectric_pdf(wo, wi, AX, AY, LF(1.5f));
+    const li dok = rough_dielectric_sample(wo, ul, u, AX, AY, BK, LF(1.5f), one, one, &ds);
+    const lv3 df = rough_dielectric_eval(wo, wi, AX, AY, BK, LF(1.5f), one, one);
+    const lf dp = rough_dielectric_pdf(wo, wi, AX, AY, BK, LF(1.5f));
 
     RoughPlastic rp;
-    rp.rho = v3(LF(0.7f), LF(0.3f), LF(0.1f)); rp.ks = one; rp.eta = LF(1.5f); rp.fdr_int = LF(FDR_INT); rp.ax = AX; rp.ay = AY;
+    rp.rho = v3(LF(0.7f), LF(0.3f), LF(0.1f)); rp.ks = one; rp.eta = LF(1.5f); rp.fdr_int = LF(FDR_INT); rp.ax = AX; rp.ay = AY; rp.beckmann = BK;
     const li pok = rough_plastic_sample(&rp, wo_up, ul, u, &ps);
     const lv3 pf = rough_plastic_eval(&rp, wo_up, wi);
     const lf pp = rough_plastic_pdf(&rp, wo_up, wi);
@@ -121,8 +124,8 @@ __kernel void lanes_k(float4 wo4, float ax, float ay, __global const float4* u4,
 NV = 76
 
 
-@pytest.mark.parametrize("ax,ay", [(0.3, 0.3), (0.08, 0.5)])
-def test_sixteen_lanes_compute_what_one_lane_does(device, ax, ay):
+@pytest.mark.parametrize("ax,ay,beckmann_lanes", [(0.3, 0.3, 0), (0.08, 0.5, 0), (0.3, 0.3, 1), (0.08, 0.5, 2)])
+def test_sixteen_lanes_compute_what_one_lane_does(device, ax, ay, beckmann_lanes):
     import pyopencl as cl
 
     mf = cl.mem_flags
@@ -145,6 +148,7 @@ def test_sixteen_lanes_compute_what_one_lane_does(device, ax, ay):
             np.zeros(4, np.float32),
             np.float32(ax),
             np.float32(ay),
+            np.int32(beckmann_lanes),
             buf(u),
             np.int32(n),
             np.int32(dist.width),

@@ -1,4 +1,5 @@
-"""The GGX microfacet distribution and the BSDFs built on it, run on the device.
+"""The GGX microfacet distribution and the BSDFs built on it, run on the device (Beckmann: test_microfacet_beckmann.py,
+with this file's kernels).
 
 - D is normalised over projected area and the visible-normal density D_wo
   integrates to 1 (numeric quadrature of the device's own functions), and D and
@@ -36,7 +37,7 @@ KERNEL = r"""
 #include "bsdfs/gltf_pbr.cl"
 #include "sampling/sobol_owen.cl"
 
-// p: ax, ay, eta, fdr, c0 (4-6), c1 (7-9), c2 (10-12), metallic, roughness
+// p: ax, ay, eta, fdr, c0 (4-6), c1 (7-9), c2 (10-12), metallic, roughness, beckmann (0 or 1)
 #define K_COND_IOR 0
 #define K_COND_F82 1
 #define K_DIELECTRIC 2
@@ -45,6 +46,7 @@ KERNEL = r"""
 #define K_THIN 5
 
 inline float3 P3(__global const float* p, int i) { return (float3)(p[i], p[i + 1], p[i + 2]); }
+inline int BECK(__global const float* p) { return p[15] != 0.0f; }
 
 inline ConductorFresnel cond(int kind, __global const float* p) {
     ConductorFresnel f;
@@ -54,7 +56,7 @@ inline ConductorFresnel cond(int kind, __global const float* p) {
 }
 inline RoughPlastic plastic(__global const float* p) {
     RoughPlastic r;
-    r.ax = p[0]; r.ay = p[1]; r.eta = p[2]; r.fdr_int = p[3]; r.rho = P3(p, 4); r.ks = P3(p, 7);
+    r.ax = p[0]; r.ay = p[1]; r.beckmann = BECK(p); r.eta = p[2]; r.fdr_int = p[3]; r.rho = P3(p, 4); r.ks = P3(p, 7);
     return r;
 }
 inline GltfPbr gltf(__global const float* p) {
@@ -75,9 +77,9 @@ __kernel void bsdf_sample_k(int kind, __global const float* p, float4 wo, uint s
     float3 w = wo.xyz;
     if (kind == K_COND_IOR || kind == K_COND_F82) {
         ConductorFresnel f = cond(kind, p);
-        ok = rough_conductor_sample(w, u, p[0], p[1], &f, &bs);
+        ok = rough_conductor_sample(w, u, p[0], p[1], BECK(p), &f, &bs);
     } else if (kind == K_DIELECTRIC) {
-        ok = rough_dielectric_sample(w, u_lobe, u, p[0], p[1], p[2], P3(p, 4), P3(p, 7), &bs);
+        ok = rough_dielectric_sample(w, u_lobe, u, p[0], p[1], BECK(p), p[2], P3(p, 4), P3(p, 7), &bs);
     } else if (kind == K_PLASTIC) {
         RoughPlastic r = plastic(p);
         ok = rough_plastic_sample(&r, w, u_lobe, u, &bs);
@@ -100,11 +102,11 @@ __kernel void bsdf_eval_k(int kind, __global const float* p, float4 wo, int n, _
     float pdf = 0.0f;
     if (kind == K_COND_IOR || kind == K_COND_F82) {
         ConductorFresnel c = cond(kind, p);
-        f = rough_conductor_eval(w, v, p[0], p[1], &c);
-        pdf = rough_conductor_pdf(w, v, p[0], p[1]);
+        f = rough_conductor_eval(w, v, p[0], p[1], BECK(p), &c);
+        pdf = rough_conductor_pdf(w, v, p[0], p[1], BECK(p));
     } else if (kind == K_DIELECTRIC) {
-        f = rough_dielectric_eval(w, v, p[0], p[1], p[2], P3(p, 4), P3(p, 7));
-        pdf = rough_dielectric_pdf(w, v, p[0], p[1], p[2]);
+        f = rough_dielectric_eval(w, v, p[0], p[1], BECK(p), p[2], P3(p, 4), P3(p, 7));
+        pdf = rough_dielectric_pdf(w, v, p[0], p[1], BECK(p), p[2]);
     } else if (kind == K_PLASTIC) {
         RoughPlastic r = plastic(p);
         f = rough_plastic_eval(&r, w, v);
@@ -117,13 +119,13 @@ __kernel void bsdf_eval_k(int kind, __global const float* p, float4 wo, int n, _
     out[i] = (float4)(f, pdf);
 }
 
-__kernel void vndf_sample_k(float4 wo, float ax, float ay, uint seed, int n, __global float4* out) {
+__kernel void vndf_sample_k(float4 wo, float ax, float ay, int beckmann, uint seed, int n, __global float4* out) {
     int i = get_global_id(0);
     if (i >= n) return;
     Sampler s = sampler_start(seed, (uint)i, 0u, 1u);
     float2 u = sampler_next_2d(&s);
-    float3 h = ggx_sample_visible(wo.xyz, u, ax, ay);
-    out[i] = (float4)(h, ggx_visible_pdf(wo.xyz, h, ax, ay));
+    float3 h = microfacet_sample_visible(wo.xyz, u, ax, ay, beckmann);
+    out[i] = (float4)(h, microfacet_visible_pdf(wo.xyz, h, ax, ay, beckmann));
 }
 
 // the F82-tint Fresnel of p's c0 = F0, c1 = tint at cos = cs[i]
@@ -141,6 +143,21 @@ __kernel void ggx_terms_k(float4 wo, float ax, float ay, int n, __global const f
     float3 h = hs[i].xyz;
     out[i] = (float4)(ggx_D(h, ax, ay), ggx_visible_pdf(wo.xyz, h, ax, ay), ggx_lambda(h, ax, ay), ggx_G2(wo.xyz, h, ax, ay));
 }
+
+// (D(h), D_wo(h), G1(h as a direction), microfacet_D(h) with the switch on) of Beckmann
+__kernel void beckmann_terms_k(float4 wo, float ax, float ay, int n, __global const float4* hs, __global float4* out) {
+    int i = get_global_id(0);
+    if (i >= n) return;
+    float3 h = hs[i].xyz;
+    out[i] = (float4)(beckmann_D(h, ax, ay), beckmann_visible_pdf(wo.xyz, h, ax, ay), beckmann_G1(h, ax, ay),
+                      microfacet_D(h, ax, ay, 1));
+}
+
+__kernel void erf_k(int n, __global const float* x, __global float4* out) {
+    int i = get_global_id(0);
+    if (i >= n) return;
+    out[i] = (float4)(lf_erf(x[i]), lf_erfinv(x[i]), 0.0f, 0.0f);
+}
 """
 
 N = 1_000_000
@@ -152,9 +169,9 @@ COND_IOR, COND_F82, DIELECTRIC, PLASTIC, GLTF, THIN = range(6)
 GOLD = ((0.143036, 0.3753071, 1.442045), (3.982997, 2.385556, 1.603359))  # Mitsuba's Au (conductor_presets)
 
 
-def params(ax=0.3, ay=None, eta=1.5, fdr=0.0, c0=(1, 1, 1), c1=(1, 1, 1), c2=(1, 1, 1), metallic=0.0, roughness=0.5):
+def params(ax=0.3, ay=None, eta=1.5, fdr=0.0, c0=(1, 1, 1), c1=(1, 1, 1), c2=(1, 1, 1), metallic=0.0, roughness=0.5, beckmann=False):
     ay = ax if ay is None else ay
-    return np.array([ax, ay, eta, fdr, *c0, *c1, *c2, metallic, roughness, 0.0], np.float32)
+    return np.array([ax, ay, eta, fdr, *c0, *c1, *c2, metallic, roughness, float(beckmann)], np.float32)
 
 
 class Program:
@@ -168,6 +185,8 @@ class Program:
         self.vndf_k = cl.Kernel(program, "vndf_sample_k")
         self.terms_k = cl.Kernel(program, "ggx_terms_k")
         self.f82_k = cl.Kernel(program, "f82_k")
+        self.beckmann_k = cl.Kernel(program, "beckmann_terms_k")
+        self.erf_k = cl.Kernel(program, "erf_k")
 
     def _buf(self, a):
         import pyopencl as cl
@@ -197,8 +216,8 @@ class Program:
         (o,) = self._run(self.eval_k, len(flat), np.int32(kind), self._buf(p), wo, np.int32(len(flat)), self._buf(flat))
         return o[:, :3].reshape(dirs.shape[:-1] + (3,)), o[:, 3].reshape(dirs.shape[:-1])
 
-    def vndf(self, wo, ax, ay, n=N, seed=5):
-        (o,) = self._run(self.vndf_k, n, wo, np.float32(ax), np.float32(ay), np.uint32(seed), np.int32(n))
+    def vndf(self, wo, ax, ay, n=N, seed=5, beckmann=False):
+        (o,) = self._run(self.vndf_k, n, wo, np.float32(ax), np.float32(ay), np.int32(beckmann), np.uint32(seed), np.int32(n))
         return o[:, :3], o[:, 3]
 
     def f82(self, p, cos):
@@ -209,6 +228,17 @@ class Program:
         flat = self._dirs(hs)
         (o,) = self._run(self.terms_k, len(flat), wo, np.float32(ax), np.float32(ay), np.int32(len(flat)), self._buf(flat))
         return o.reshape(hs.shape[:-1] + (4,))
+
+    def beckmann_terms(self, wo, ax, ay, hs):
+        """(D(h), D_wo(h), G1(h as a direction), the dispatched D) of the Beckmann distribution, per direction of hs."""
+        flat = self._dirs(hs)
+        (o,) = self._run(self.beckmann_k, len(flat), wo, np.float32(ax), np.float32(ay), np.int32(len(flat)), self._buf(flat))
+        return o.reshape(hs.shape[:-1] + (4,))
+
+    def erf(self, x):
+        """(erf(x), erfinv(x)) of core/erf.cl, per x."""
+        (o,) = self._run(self.erf_k, len(x), np.int32(len(x)), self._buf(np.asarray(x, np.float32)))
+        return o[:, 0], o[:, 1]
 
 
 @pytest.fixture(scope="module")

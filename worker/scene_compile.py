@@ -70,6 +70,7 @@ PRIM_FLAG_ELLIPSOID = scene_records.PRIM_FLAGS["PRIM_FLAG_ELLIPSOID"]
 PRIM_FLAG_VERTEX_COLOR = scene_records.PRIM_FLAGS["PRIM_FLAG_VERTEX_COLOR"]
 MAT_FLAG_TWO_SIDED = materials.FLAGS["MAT_FLAG_TWO_SIDED"]
 MAT_FLAG_F82 = materials.FLAGS["MAT_FLAG_F82"]
+MAT_FLAG_BECKMANN = materials.FLAGS["MAT_FLAG_BECKMANN"]
 MATERIAL_CODES = materials.MATERIAL_CODES
 MATERIAL_DTYPE = np.dtype(materials.MATERIAL.numpy_dtype())
 LIGHT_DTYPE = np.dtype(lights.LIGHT.numpy_dtype())
@@ -259,6 +260,8 @@ def _microfacet_record(m, rec: np.ndarray) -> None:
     else:
         rec["p0"], rec["p1"] = m.metallic, m.roughness
         rec["c0"] = m.base_color
+    if isinstance(m, (RoughConductor, RoughDielectric, RoughPlastic)) and m.distribution == "beckmann":
+        rec["flags"] = int(rec["flags"]) | MAT_FLAG_BECKMANN
 
 
 # Lane tables (kernels/layout/lanes.py): the lights and materials of scenes with at

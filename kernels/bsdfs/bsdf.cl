@@ -10,13 +10,15 @@
 // may have different materials; each material's code runs when any lane has it.
 //
 // A material record is four float4 written by worker/scene_compile.py:
-//   m[0] = (type, flags, p0, p1)   flags bit 0: two-sided, bit 1: F82 (rough conductor)
+//   m[0] = (type, flags, p0, p1)   flags bit 0: two-sided, bit 1: F82 (rough conductor),
+//                                  bit 3: Beckmann (rough conductor, dielectric, plastic; else GGX)
 //   m[1], m[2], m[3] = RGB parameters c0, c1, c2 (see each material's file; the
 //   microfacet types' parameters: kernels/layout/materials.py)
 //
 // The microfacet types (rough_conductor, rough_dielectric, rough_plastic,
 // gltf_pbr: their own files) use Smith's separable G1(wo) G1(wi), as Mitsuba 3
-// and the glTF specification do (microfacet.cl: ggx_G2_separable).
+// and the glTF specification do (microfacet.cl: microfacet_G2_separable; GGX or
+// Beckmann by MAT_FLAG_BECKMANN, gltf_pbr GGX only).
 #ifndef BSDFS_BSDF_CL
 #define BSDFS_BSDF_CL
 
@@ -123,6 +125,10 @@ inline void bsdf_sample_merge(BsdfSample* s, const BsdfSample* t, li mask) {
 #include "bsdfs/phong.cl"
 
 // The microfacet BSDFs' parameters from a record (kernels/layout/materials.py).
+
+// The rough types' distribution: Beckmann where the flag is set, else GGX (a lane mask).
+inline li material_beckmann(const Material* m) { return (m->flags & MAT_FLAG_BECKMANN) != 0; }
+
 inline ConductorFresnel material_conductor_fresnel(const Material* m) {
     ConductorFresnel f;
     f.mode = ((m->flags & MAT_FLAG_F82) != 0) ? LI(CONDUCTOR_FRESNEL_F82) : LI(CONDUCTOR_FRESNEL_IOR);
@@ -140,6 +146,7 @@ inline RoughPlastic material_rough_plastic(const Material* m) {
     p.fdr_int = m->c2.z;
     p.ax = m->c2.x;
     p.ay = m->c2.y;
+    p.beckmann = material_beckmann(m);
     return p;
 }
 
@@ -155,10 +162,10 @@ inline lv3 bsdf_eval(const Material* m, lv3 wo, lv3 wi) {
         is = m->type == MAT_ROUGH_CONDUCTOR;
         if (lany(is)) {
             ConductorFresnel fr = material_conductor_fresnel(m);
-            f = v3_sel(is, rough_conductor_eval(wo, wi, m->p0, m->p1, &fr), f);
+            f = v3_sel(is, rough_conductor_eval(wo, wi, m->p0, m->p1, material_beckmann(m), &fr), f);
         }
         is = m->type == MAT_ROUGH_DIELECTRIC;
-        if (lany(is)) f = v3_sel(is, rough_dielectric_eval(wo, wi, m->c2.x, m->c2.y, m->p0, m->c0, m->c1), f);
+        if (lany(is)) f = v3_sel(is, rough_dielectric_eval(wo, wi, m->c2.x, m->c2.y, material_beckmann(m), m->p0, m->c0, m->c1), f);
         is = m->type == MAT_ROUGH_PLASTIC;
         if (lany(is)) {
             RoughPlastic p = material_rough_plastic(m);
@@ -183,9 +190,9 @@ inline lf bsdf_pdf(const Material* m, lv3 wo, lv3 wi) {
     if (lany(is)) p = is ? blinn_phong_pdf(m, wo, wi) : p;
     if (lany(material_is_wide(m->type))) {
         is = m->type == MAT_ROUGH_CONDUCTOR;
-        if (lany(is)) p = is ? rough_conductor_pdf(wo, wi, m->p0, m->p1) : p;
+        if (lany(is)) p = is ? rough_conductor_pdf(wo, wi, m->p0, m->p1, material_beckmann(m)) : p;
         is = m->type == MAT_ROUGH_DIELECTRIC;
-        if (lany(is)) p = is ? rough_dielectric_pdf(wo, wi, m->c2.x, m->c2.y, m->p0) : p;
+        if (lany(is)) p = is ? rough_dielectric_pdf(wo, wi, m->c2.x, m->c2.y, material_beckmann(m), m->p0) : p;
         is = m->type == MAT_ROUGH_PLASTIC;
         if (lany(is)) {
             RoughPlastic rp = material_rough_plastic(m);
@@ -250,14 +257,14 @@ inline li bsdf_sample(const Material* m, lv3 wo, lf u_lobe, lv2 u, lf eta_rel, B
     if (lany(is)) {
         t = *s;
         ConductorFresnel fr = material_conductor_fresnel(m);
-        li o = rough_conductor_sample(wo, u, m->p0, m->p1, &fr, &t);
+        li o = rough_conductor_sample(wo, u, m->p0, m->p1, material_beckmann(m), &fr, &t);
         bsdf_sample_merge(s, &t, is);
         ok = is ? o : ok;
     }
     is = m->type == MAT_ROUGH_DIELECTRIC;
     if (lany(is)) {
         t = *s;
-        li o = rough_dielectric_sample(wo, u_lobe, u, m->c2.x, m->c2.y, m->p0, m->c0, m->c1, &t);  // p0: oriented (material_orient)
+        li o = rough_dielectric_sample(wo, u_lobe, u, m->c2.x, m->c2.y, material_beckmann(m), m->p0, m->c0, m->c1, &t);  // p0: oriented (material_orient)
         bsdf_sample_merge(s, &t, is);
         ok = is ? o : ok;
     }

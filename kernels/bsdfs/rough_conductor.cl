@@ -1,4 +1,4 @@
-// Rough conductor: a GGX microfacet reflector with a conductor's Fresnel term
+// Rough conductor: a GGX or Beckmann microfacet reflector with a conductor's Fresnel term
 // (Cook-Torrance with Walter et al. 2007's normalisation; pbrt-v4 section 9.6
 // "Roughness Using Microfacet Theory", ConductorBxDF):
 //
@@ -7,7 +7,8 @@
 // Sampling draws h from the visible normals of wo (microfacet.cl) and reflects
 // wo about it, so pdf(wi) = D_wo(h) / (4 wo.h) = G1(wo) D(h) / (4 wo.z) and the
 // weight is scale F G2 / G1(wo) = scale F G1(wi). G2 = G1(wo) G1(wi), the separable
-// Smith form of Mitsuba 3's roughconductor (microfacet.cl: ggx_G2_separable).
+// Smith form of Mitsuba 3's roughconductor (microfacet.cl: microfacet_G2_separable;
+// `beckmann`, a lane mask, picks the distribution).
 //
 // The Fresnel term has two modes (a lane mask, so lanes may differ):
 //   CONDUCTOR_FRESNEL_IOR:  c0 = eta, c1 = k per RGB channel: the exact conductor
@@ -64,38 +65,38 @@ inline lv3 conductor_fresnel_eval(const ConductorFresnel* fr, lf cos_t) {
     return v3_mul(fr->scale, F);
 }
 
-inline lv3 rough_conductor_eval(lv3 wo, lv3 wi, lf ax, lf ay, const ConductorFresnel* fr) {
+inline lv3 rough_conductor_eval(lv3 wo, lv3 wi, lf ax, lf ay, li beckmann, const ConductorFresnel* fr) {
     li ok = (wo.z > 0.0f) & (wi.z > 0.0f);
     lv3 h = v3_add(wo, wi);
     lf hl = v3_dot(h, h);
     ok = ok & (hl > 0.0f);
     h = v3_scale(h, lf_rsqrt(ok ? hl : LF(1.0f)));
-    lf c = ggx_D(h, ax, ay) * ggx_G2_separable(wo, wi, ax, ay) / (4.0f * wo.z);
+    lf c = microfacet_D(h, ax, ay, beckmann) * microfacet_G2_separable(wo, wi, ax, ay, beckmann) / (4.0f * wo.z);
     lv3 f = v3_scale(conductor_fresnel_eval(fr, v3_dot(wo, h)), c);
     return v3_sel(ok, f, v3_splat(LF(0.0f)));
 }
 
-inline lf rough_conductor_pdf(lv3 wo, lv3 wi, lf ax, lf ay) {
+inline lf rough_conductor_pdf(lv3 wo, lv3 wi, lf ax, lf ay, li beckmann) {
     li ok = (wo.z > 0.0f) & (wi.z > 0.0f);
     lv3 h = v3_add(wo, wi);
     lf hl = v3_dot(h, h);
     ok = ok & (hl > 0.0f);
     h = v3_scale(h, lf_rsqrt(ok ? hl : LF(1.0f)));
-    lf p = ggx_G1(wo, ax, ay) * ggx_D(h, ax, ay) / (4.0f * wo.z);
+    lf p = microfacet_G1(wo, ax, ay, beckmann) * microfacet_D(h, ax, ay, beckmann) / (4.0f * wo.z);
     return ok ? p : LF(0.0f);
 }
 
-inline li rough_conductor_sample(lv3 wo, lv2 u, lf ax, lf ay, const ConductorFresnel* fr, BsdfSample* s) {
+inline li rough_conductor_sample(lv3 wo, lv2 u, lf ax, lf ay, li beckmann, const ConductorFresnel* fr, BsdfSample* s) {
     li ok = wo.z > 0.0f;
-    lv3 h = ggx_sample_visible(wo, u, ax, ay);
+    lv3 h = microfacet_sample_visible(wo, u, ax, ay, beckmann);
     lf woh = v3_dot(wo, h);
     lv3 wi = v3_sub(v3_scale(h, 2.0f * woh), wo);
     ok = ok & (wi.z > 0.0f) & (woh > 0.0f);
-    lf g1 = ggx_G1(wo, ax, ay);
+    lf g1 = microfacet_G1(wo, ax, ay, beckmann);
     s->wi = wi;
-    s->pdf = ok ? g1 * ggx_D(h, ax, ay) / (4.0f * wo.z) : LF(0.0f);
+    s->pdf = ok ? g1 * microfacet_D(h, ax, ay, beckmann) / (4.0f * wo.z) : LF(0.0f);
     ok = ok & (s->pdf > 0.0f);
-    lf w = ggx_G2_separable(wo, wi, ax, ay) / g1;
+    lf w = microfacet_G2_separable(wo, wi, ax, ay, beckmann) / g1;
     s->weight = v3_sel(ok, v3_scale(conductor_fresnel_eval(fr, woh), w), v3_splat(LF(0.0f)));
     s->delta = LI(0);
     s->eta = LF(1.0f);

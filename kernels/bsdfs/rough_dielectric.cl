@@ -1,4 +1,4 @@
-// Rough dielectric: GGX microfacet reflection and refraction (Walter, Marschner,
+// Rough dielectric: GGX or Beckmann microfacet reflection and refraction (Walter, Marschner,
 // Li, Torrance 2007, "Microfacet Models for Refraction through Rough Surfaces";
 // pbrt-v4 section 9.7 "Rough Dielectric BSDF").
 //
@@ -11,7 +11,8 @@
 // The generalized half vector (Walter eq. 16): h = normalize(wo + eta' wi),
 // turned to h.z > 0; for reflection eta' = 1 (h = normalize(wo + wi)).
 // F = F_dielectric(wo.h) (fresnel.cl), G2 = G1(wo) G1(wi), the separable
-// Smith form of Mitsuba 3's roughdielectric (microfacet.cl: ggx_G2_separable).
+// Smith form of Mitsuba 3's roughdielectric (microfacet.cl: microfacet_G2_separable;
+// `beckmann`, a lane mask, picks the distribution).
 //   reflection   (wo.z wi.z > 0):  f = tint_r F D G2 / (4 |wo.z| |wi.z|)
 //   transmission (wo.z wi.z < 0):  f = tint_t (1 - F) D G2 |wi.h| |wo.h| / (|wi.z| |wo.z| (wi.h + wo.h / eta')^2) / eta'^2
 // (Walter eq. 21; the last 1/eta'^2 is radiance transport: the path tracer's
@@ -56,13 +57,13 @@ inline lf rough_dielectric_F(lv3 wo, lv3 h, lf eta) {
     return fresnel_dielectric(lf_abs(c), c > 0.0f ? eta : 1.0f / eta, &cos_t);
 }
 
-inline lv3 rough_dielectric_eval(lv3 wo, lv3 wi, lf ax, lf ay, lf eta, lv3 tint_r, lv3 tint_t) {
+inline lv3 rough_dielectric_eval(lv3 wo, lv3 wi, lf ax, lf ay, li beckmann, lf eta, lv3 tint_r, lv3 tint_t) {
     lv3 h;
     lf etap;
     li ok = rough_dielectric_half(wo, wi, eta, &h, &etap);
     li refl = wo.z * wi.z > 0.0f;
     lf F = rough_dielectric_F(wo, h, eta);
-    lf DG = ggx_D(h, ax, ay) * ggx_G2_separable(wo, wi, ax, ay);
+    lf DG = microfacet_D(h, ax, ay, beckmann) * microfacet_G2_separable(wo, wi, ax, ay, beckmann);
     lf aco = lf_abs(wo.z);
     lf r = F * DG / (4.0f * aco);
     lf wih = v3_dot(wi, h), woh = v3_dot(wo, h);
@@ -72,23 +73,23 @@ inline lv3 rough_dielectric_eval(lv3 wo, lv3 wi, lf ax, lf ay, lf eta, lv3 tint_
     return v3_sel(ok & (den != 0.0f), f, v3_splat(LF(0.0f)));
 }
 
-inline lf rough_dielectric_pdf(lv3 wo, lv3 wi, lf ax, lf ay, lf eta) {
+inline lf rough_dielectric_pdf(lv3 wo, lv3 wi, lf ax, lf ay, li beckmann, lf eta) {
     lv3 h;
     lf etap;
     li ok = rough_dielectric_half(wo, wi, eta, &h, &etap);
     li refl = wo.z * wi.z > 0.0f;
     lf F = rough_dielectric_F(wo, h, eta);
     lf wih = v3_dot(wi, h), woh = v3_dot(wo, h);
-    lf dvis = ggx_G1(wo, ax, ay) * lf_abs(woh) * ggx_D(h, ax, ay) / lf_abs(wo.z);
+    lf dvis = microfacet_G1(wo, ax, ay, beckmann) * lf_abs(woh) * microfacet_D(h, ax, ay, beckmann) / lf_abs(wo.z);
     lf den = wih + woh / etap;
     lf jac = refl ? 1.0f / (4.0f * lf_abs(woh)) : lf_abs(wih) / (den * den);
     lf p = dvis * jac * (refl ? F : 1.0f - F);
     return ok & (den != 0.0f) ? p : LF(0.0f);
 }
 
-inline li rough_dielectric_sample(lv3 wo, lf u_lobe, lv2 u, lf ax, lf ay, lf eta, lv3 tint_r, lv3 tint_t, BsdfSample* s) {
+inline li rough_dielectric_sample(lv3 wo, lf u_lobe, lv2 u, lf ax, lf ay, li beckmann, lf eta, lv3 tint_r, lv3 tint_t, BsdfSample* s) {
     li up = wo.z > 0.0f;
-    lv3 h = ggx_sample_visible(v3_sel(up, wo, v3_neg(wo)), u, ax, ay);
+    lv3 h = microfacet_sample_visible(v3_sel(up, wo, v3_neg(wo)), u, ax, ay, beckmann);
     lf woh = v3_dot(wo, h);  // the sign of wo.z
     lf ep = woh > 0.0f ? eta : 1.0f / eta;  // n_t / n_i from wo's side
     lf cos_t;
@@ -101,14 +102,14 @@ inline li rough_dielectric_sample(lv3 wo, lf u_lobe, lv2 u, lf ax, lf ay, lf eta
     lv3 wr = v3_sub(v3_scale(h, 2.0f * woh), wo);
     lv3 wi = v3_sel(refl, wr, wt);
     li ok = (wo.z != 0.0f) & (woh != 0.0f) & (refl ? (wi.z * wo.z > 0.0f) : (wi.z * wo.z < 0.0f));
-    lf g1 = ggx_G1(wo, ax, ay);
-    lf dvis = g1 * lf_abs(woh) * ggx_D(h, ax, ay) / lf_abs(wo.z);
+    lf g1 = microfacet_G1(wo, ax, ay, beckmann);
+    lf dvis = g1 * lf_abs(woh) * microfacet_D(h, ax, ay, beckmann) / lf_abs(wo.z);
     lf wih = v3_dot(wi, h);
     lf den = wih + woh * inv;
     lf jac = refl ? 1.0f / (4.0f * lf_abs(woh)) : lf_abs(wih) / (den * den);
     lf pdf = dvis * jac * (refl ? F : 1.0f - F);
     ok = ok & (pdf > 0.0f);
-    lf w = ggx_G2_separable(wo, wi, ax, ay) / g1;
+    lf w = microfacet_G2_separable(wo, wi, ax, ay, beckmann) / g1;
     s->wi = wi;
     s->pdf = ok ? pdf : LF(0.0f);
     s->weight = v3_sel(ok, v3_sel(refl, v3_scale(tint_r, w), v3_scale(tint_t, w * inv * inv)), v3_splat(LF(0.0f)));

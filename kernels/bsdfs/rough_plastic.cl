@@ -3,7 +3,7 @@
 // with the coat made rough (Mitsuba's `roughplastic`; Weidlich & Wilkie 2007,
 // "Arbitrarily Layered Micro-Facet Surfaces"):
 //
-//   f = ks F(wo.h) D(h) G2(wo, wi) / (4 wo.z wi.z)                              specular (GGX, microfacet.cl;
+//   f = ks F(wo.h) D(h) G2(wo, wi) / (4 wo.z wi.z)                              specular (GGX or Beckmann, microfacet.cl;
 //                                                                                G2 = G1(wo) G1(wi) as Mitsuba's roughplastic)
 //     + rho (1 - F(wi.z)) (1 - F(wo.z)) / (pi eta^2 (1 - F_dr rho))             diffuse
 //
@@ -37,7 +37,8 @@ typedef struct {
     lv3 ks;      // specular reflectance multiplier of the coat (1 for a physical coat)
     lf eta;      // coat index / outside index
     lf fdr_int;  // diffuse Fresnel reflectance of the coat from inside (index 1/eta)
-    lf ax, ay;   // GGX alpha of the coat
+    lf ax, ay;   // alpha of the coat
+    li beckmann; // the coat's distribution: Beckmann (a lane mask), else GGX
 } RoughPlastic;
 
 inline lf rough_plastic_spec_prob(const RoughPlastic* p, lv3 wo) {
@@ -59,7 +60,7 @@ inline lv3 rough_plastic_eval(const RoughPlastic* p, lv3 wo, lv3 wi) {
     lf Fh = fresnel_dielectric(v3_dot(wo, h), p->eta, &cos_t);
     lf Fi = fresnel_dielectric(lf_max(wi.z, LF(0.0f)), p->eta, &cos_t);
     lf Fo = fresnel_dielectric(lf_max(wo.z, LF(0.0f)), p->eta, &cos_t);
-    lf spec = Fh * ggx_D(h, p->ax, p->ay) * ggx_G2_separable(wo, wi, p->ax, p->ay) / (4.0f * wo.z);
+    lf spec = Fh * microfacet_D(h, p->ax, p->ay, p->beckmann) * microfacet_G2_separable(wo, wi, p->ax, p->ay, p->beckmann) / (4.0f * wo.z);
     lf dk = (1.0f - Fi) * (1.0f - Fo) * wi.z * INV_PI_F / (p->eta * p->eta);
     lv3 diff = v3(p->rho.x / (1.0f - p->fdr_int * p->rho.x), p->rho.y / (1.0f - p->fdr_int * p->rho.y),
                   p->rho.z / (1.0f - p->fdr_int * p->rho.z));
@@ -74,7 +75,7 @@ inline lf rough_plastic_pdf(const RoughPlastic* p, lv3 wo, lv3 wi) {
     lf hl = v3_dot(h, h);
     ok = ok & (hl > 0.0f);
     h = v3_scale(h, lf_rsqrt(ok ? hl : LF(1.0f)));
-    lf spec = ggx_G1(wo, p->ax, p->ay) * ggx_D(h, p->ax, p->ay) / (4.0f * wo.z);
+    lf spec = microfacet_G1(wo, p->ax, p->ay, p->beckmann) * microfacet_D(h, p->ax, p->ay, p->beckmann) / (4.0f * wo.z);
     return ok ? ps * spec + (1.0f - ps) * wi.z * INV_PI_F : LF(0.0f);
 }
 
@@ -83,7 +84,7 @@ inline li rough_plastic_sample(const RoughPlastic* p, lv3 wo, lf u_lobe, lv2 u, 
     li spec = u_lobe < ps;
     lv3 wi = v3_splat(LF(0.0f));
     if (lany(spec)) {
-        lv3 h = ggx_sample_visible(wo, u, p->ax, p->ay);
+        lv3 h = microfacet_sample_visible(wo, u, p->ax, p->ay, p->beckmann);
         wi = v3_sub(v3_scale(h, 2.0f * v3_dot(wo, h)), wo);
     }
     if (!lall(spec)) wi = v3_sel(spec, wi, square_to_cosine_hemisphere(u));

@@ -10,7 +10,9 @@ Per type: p0 = exponent (blinn_phong) or ior (dielectric); p1 = texture index
 + 1 of the textured field (0: none); c0 = reflectance / kd / eta / tint, c1 =
 ks / k (0 elsewhere; a Blinn-Phong kd texture is clamped to 1 - c1), c2 =
 conductor tint. The microfacet types (codes >= MAT_ROUGH_CONDUCTOR: no
-textures yet, so their p1 is a parameter, not a texture index):
+textures yet, so their p1 is a parameter, not a texture index; flag
+MAT_FLAG_BECKMANN: rough_conductor, rough_dielectric and rough_plastic use the
+Beckmann distribution, else GGX):
 
   rough_conductor   p0 = alpha_u, p1 = alpha_v; c0 = eta | F0, c1 = k | F82 tint
                     (flags MAT_FLAG_F82: the reflectance-colour mode), c2 = scale
@@ -65,8 +67,9 @@ MATERIAL_CODES = {
 
 CODES = Constants({f"MAT_{t.upper()}": c for t, c in MATERIAL_CODES.items()}, "material type codes")
 FLAGS = Constants(
-    {"MAT_FLAG_TWO_SIDED": 1, "MAT_FLAG_F82": 2, "MAT_FLAG_MAPS": 4, "MAT_MAPS_SHIFT": 8},
-    "material flags; the maps record's index at MAT_MAPS_SHIFT (materials with MAT_FLAG_MAPS)",
+    {"MAT_FLAG_TWO_SIDED": 1, "MAT_FLAG_F82": 2, "MAT_FLAG_MAPS": 4, "MAT_FLAG_BECKMANN": 8, "MAT_MAPS_SHIFT": 8},
+    "material flags (MAT_FLAG_BECKMANN: the rough types' Beckmann distribution, else GGX); "
+    "the maps record's index at MAT_MAPS_SHIFT (materials with MAT_FLAG_MAPS)",
 )
 
 MATERIAL = Record(

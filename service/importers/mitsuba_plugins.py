@@ -15,8 +15,10 @@ the filters ``box``, ``tent``, ``gaussian`` (radius 4σ), ``mitchell``,
 Maps (`mitsuba_maps`): a textured ``alpha`` → ``roughness_texture`` of √α,
 ``normalmap`` → ``normal_map``, ``mask`` → ``opacity`` cut at 0.5.
 
-Approximated, with a warning naming the element: a rough plugin's Beckmann
-distribution (Mitsuba's default) as GGX of the same alpha; anisotropic alphas
+A rough plugin's ``distribution`` (``beckmann``, Mitsuba's default, or ``ggx``) is
+kept exactly; ``sample_visible`` is ignored (it changes only the variance).
+
+Approximated, with a warning naming the element: anisotropic alphas
 (clfarm's tangent follows the normal); ``plastic`` (a rough_plastic of alpha
 1e-4); a textured diffuse_reflectance of a plastic (Blinn-Phong: rough_plastic's
 base takes no texture); ``bumpmap`` (dropped); ``mask``'s partial opacities (cut
@@ -224,10 +226,24 @@ def _conductor(obj: Obj, ctx: Context) -> dict:
 
 
 def _roughness(obj: Obj, ctx: Context) -> dict | None:
-    """The GGX roughness fields of a rough plugin (``alpha`` or ``alpha_u``/``alpha_v``); None: smooth (alpha < 1e-4)."""
-    distribution = obj.get("distribution", "beckmann", ("string",))
-    if distribution != "ggx":
-        ctx.warn(obj, f"the {distribution} distribution rendered as GGX with the same alpha (clfarm's microfacets are GGX)")
+    """The microfacet fields of a rough plugin: ``distribution`` and ``alpha`` or ``alpha_u``/``alpha_v`` (or a
+    roughness texture); None: smooth (alpha < 1e-4). ``sample_visible`` is ignored: it changes the variance, not the image."""
+    rough = _alphas(obj, ctx)
+    if rough is None:
+        return None
+    return {"distribution": _distribution(obj), **rough}
+
+
+def _distribution(obj: Obj) -> str:
+    """Mitsuba's ``distribution`` (default ``beckmann``, case-insensitive as Mitsuba reads it)."""
+    distribution = str(obj.get("distribution", "beckmann", ("string",))).lower()
+    if distribution not in ("beckmann", "ggx"):
+        raise ImportRefused(f"{obj.label()}: distribution {distribution!r} must be \"beckmann\" or \"ggx\"")
+    return distribution
+
+
+def _alphas(obj: Obj, ctx: Context) -> dict | None:
+    """``alpha`` or ``alpha_u``/``alpha_v`` (or a textured alpha) of a rough plugin; None: smooth (alpha < 1e-4)."""
     if "alpha_u" in obj.props or "alpha_v" in obj.props:
         au, av = obj.number("alpha_u", 0.1), obj.number("alpha_v", 0.1)
         if obj.children_of("texture"):

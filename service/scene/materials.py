@@ -17,13 +17,13 @@
                    complex index ``eta + i·k`` (per RGB channel), times ``tint``.
 * ``dielectric``   smooth glass: Snell refraction n_i sin θ_i = n_t sin θ_t with Fresnel
                    reflectance; reflection or refraction chosen with probability F.
-* ``rough_conductor``  a GGX microfacet metal (kernels/bsdfs/rough_conductor.cl): a complex
+* ``rough_conductor``  a GGX (or Beckmann) microfacet metal (kernels/bsdfs/rough_conductor.cl): a complex
                    index per RGB channel (a named ``material`` preset, or ``eta``/``k``), or a
                    reflectance colour (``base_color`` with the F82 tint, Hoffman 2023).
-* ``rough_dielectric`` GGX reflection and refraction (Walter et al. 2007).
+* ``rough_dielectric`` GGX (or Beckmann) reflection and refraction (Walter et al. 2007).
 * ``thin_dielectric``  a smooth pane of negligible thickness (a window): reflects, or passes
                    straight through; both lobes are deltas.
-* ``rough_plastic``    a Lambertian base under a GGX-rough dielectric coat.
+* ``rough_plastic``    a Lambertian base under a GGX- (or Beckmann-) rough dielectric coat.
 * ``gltf_pbr``     glTF 2.0's metallic-roughness model (base colour, metallic, roughness,
                    F0 = 0.04 for the dielectric part).
 * ``two_sided``    a wrapper: its ``bsdf`` (rough_conductor, rough_plastic or gltf_pbr) shaded
@@ -36,6 +36,13 @@ parameter, the same number a Mitsuba scene has), or ``alpha_u``/``alpha_v`` (or
 A smooth surface is the exact delta material (``conductor``, ``dielectric``): a
 rough material refuses roughness 0 (α must be ≥ 1e-4), it never becomes GGX with
 α → 0.
+
+Distribution. ``distribution: "ggx"`` (the default; Trowbridge-Reitz, long-tailed)
+or ``"beckmann"`` (Gaussian slopes: Mitsuba 3's default, shorter highlights' tails)
+on rough_conductor, rough_dielectric and rough_plastic; the same α (and α = r²)
+means the same thing for both (the RMS slope is α/√2 for Beckmann). Beckmann's
+Smith G1 is Mitsuba 3's rational approximation (< 0.35 % from the exact erf form),
+so that a Mitsuba scene's image matches; gltf_pbr is GGX, as glTF specifies.
 
 Shadowing. rough_conductor, rough_dielectric and rough_plastic use Smith's
 separable masking-shadowing G1(wo)·G1(wi), as Mitsuba 3's roughconductor,
@@ -216,20 +223,27 @@ ALPHA_DEFAULT = 0.1  # Mitsuba's default alpha
 
 
 class MicrofacetRoughness(SurfaceMaps):
-    """The roughness fields of the GGX materials: one of roughness, alpha, alpha_u + alpha_v (or a texture)."""
+    """The roughness fields of the microfacet materials: one of roughness, alpha, alpha_u + alpha_v (or a texture),
+    and the distribution (GGX or Beckmann) they parameterise."""
+
+    distribution: Literal["ggx", "beckmann"] = Field(
+        default="ggx",
+        description="the microfacet distribution: `ggx` (Trowbridge-Reitz, long tails) or `beckmann` (Gaussian slopes; "
+        "Mitsuba 3's default, with Mitsuba's rational approximation of its Smith shadowing); the alphas mean the same for both",
+    )
 
     roughness: float | tuple[float, float] | None = Field(
         default=None,
-        description="perceptual roughness r in [0.01, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the surface's uv "
+        description="perceptual roughness r in [0.01, 1], alpha = r^2; [u, v]: anisotropic (u along the surface's uv "
         "tangent where it has one: meshes, rectangles, spheres). "
         "Give this, `alpha` or `alpha_u`/`alpha_v`; none: alpha = 0.1 (Mitsuba's default)",
     )
-    alpha: float | None = Field(default=None, ge=ALPHA_MIN, le=1.0, description="the GGX alpha itself (Mitsuba's `alpha`), isotropic")
-    alpha_u: float | None = Field(default=None, ge=ALPHA_MIN, le=1.0, description="GGX alpha along the tangent (with `alpha_v`)")
-    alpha_v: float | None = Field(default=None, ge=ALPHA_MIN, le=1.0, description="GGX alpha along the bitangent (with `alpha_u`)")
+    alpha: float | None = Field(default=None, ge=ALPHA_MIN, le=1.0, description="the distribution's alpha itself (Mitsuba's `alpha`), isotropic")
+    alpha_u: float | None = Field(default=None, ge=ALPHA_MIN, le=1.0, description="alpha along the tangent (with `alpha_v`)")
+    alpha_v: float | None = Field(default=None, ge=ALPHA_MIN, le=1.0, description="alpha along the bitangent (with `alpha_u`)")
     roughness_texture: Texture | None = Field(
         default=None,
-        description="perceptual roughness r per point, in the texture's first channel (linear data), GGX alpha = r^2 "
+        description="perceptual roughness r per point, in the texture's first channel (linear data), alpha = r^2 "
         "(isotropic, clamped to [0.01, 1]); instead of roughness, alpha and alpha_u/alpha_v",
     )
 
@@ -260,7 +274,7 @@ class MicrofacetRoughness(SurfaceMaps):
         return self.roughness_texture is None and ax != ay
 
     def alphas(self) -> tuple[float, float]:
-        """(alpha_u, alpha_v) of the GGX distribution."""
+        """(alpha_u, alpha_v) of the distribution."""
         if isinstance(self.roughness, float):
             return self.roughness**2, self.roughness**2
         if self.roughness is not None:
@@ -274,7 +288,7 @@ class MicrofacetRoughness(SurfaceMaps):
 
 class RoughConductor(MicrofacetRoughness):
     type: Literal["rough_conductor"] = Field(
-        default="rough_conductor", description="`rough_conductor`: a GGX microfacet metal (Mitsuba's roughconductor)"
+        default="rough_conductor", description="`rough_conductor`: a microfacet metal (Mitsuba's roughconductor)"
     )
     material: str | None = Field(
         default=None, description="a named metal's complex index (Mitsuba 3's presets: Au, Ag, Cu, Al, Cr, ...); the default is Au"
@@ -331,7 +345,7 @@ def _ior_pair(ior: float | None, int_ior: float | None, ext_ior: float | None) -
 
 class RoughDielectric(MicrofacetRoughness):
     type: Literal["rough_dielectric"] = Field(
-        default="rough_dielectric", description="`rough_dielectric`: GGX-rough glass, reflection and refraction (Walter et al. 2007)"
+        default="rough_dielectric", description="`rough_dielectric`: rough glass, reflection and refraction (Walter et al. 2007)"
     )
     ior: float | None = Field(default=None, gt=1.0, le=10.0, description="interior index of refraction, exterior 1 (default 1.5)")
     int_ior: float | None = Field(default=None, ge=1.0, le=10.0, description="interior index (Mitsuba's int_ior), instead of `ior`")
@@ -372,7 +386,7 @@ class ThinDielectric(SurfaceMaps):
 
 class RoughPlastic(MicrofacetRoughness):
     type: Literal["rough_plastic"] = Field(
-        default="rough_plastic", description="`rough_plastic`: a Lambertian base under a GGX-rough dielectric coat"
+        default="rough_plastic", description="`rough_plastic`: a Lambertian base under a rough dielectric coat"
     )
     diffuse_reflectance: Albedo = Field(default=(0.5, 0.5, 0.5), description="linear-RGB albedo of the base")
     specular_reflectance: Albedo = Field(default=(1.0, 1.0, 1.0), description="linear-RGB factor on the coat's reflection")
