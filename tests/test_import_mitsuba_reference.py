@@ -1,6 +1,6 @@
 """Mitsuba XML scenes rendered by clfarm after import agree with Mitsuba 3's own renders of the same XML.
 
-tests/data/import/mitsuba/NAME.exr is Mitsuba 3.9.1's render (scalar_rgb, 1024 spp) of
+tests/data/import/mitsuba/NAME.exr is Mitsuba 3.9.1's render (scalar_rgb, 1024 spp or more) of
 NAME.xml beside it, made by ``python -m bench.mitsuba_import_references``. Together the scenes
 hold every plugin docs/import.md calls supported: sensors perspective (cornell_box, metals,
 glass, textured, wrap, normalmap), thinlens (rough), orthographic (ortho_envmap); rfilters box,
@@ -8,6 +8,7 @@ tent, gaussian, mitchell (rough), catmullrom (ortho_envmap); shapes rectangle, c
 obj, ply; BSDFs diffuse one- and two-sided, conductor (presets, eta/k, the default mirror),
 roughconductor, roughplastic, roughdielectric, thindielectric (rough), dielectric (glass),
 roughdielectric under point, spot and directional emitters (rough_glass),
+roughconductor and roughdielectric with the Beckmann distribution (beckmann),
 normalmap (normalmap: approximated, its warning expected); the approximated plastic,
 roughplastic and disk and the roughdielectric (approximated: bounds of their own, under an area
 light and an environment, see below); textures bitmap (textured; wrap:
@@ -42,6 +43,7 @@ SCENES = {
     "textured": (128, []),
     "rough": (1024, []),
     "rough_glass": (512, []),
+    "beckmann": (512, []),
     "ortho_envmap": (128, []),
     "wrap": (64, []),
     "normalmap": (128, ["the tangent frame"]),

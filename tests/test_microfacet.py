@@ -153,6 +153,14 @@ __kernel void beckmann_terms_k(float4 wo, float ax, float ay, int n, __global co
                       microfacet_D(h, ax, ay, 1));
 }
 
+// the visible normal for the given u (xy of us[i]) and its pdf
+__kernel void vndf_at_k(float4 wo, float ax, float ay, int beckmann, int n, __global const float4* us, __global float4* out) {
+    int i = get_global_id(0);
+    if (i >= n) return;
+    float3 h = microfacet_sample_visible(wo.xyz, us[i].xy, ax, ay, beckmann);
+    out[i] = (float4)(h, microfacet_visible_pdf(wo.xyz, h, ax, ay, beckmann));
+}
+
 __kernel void erf_k(int n, __global const float* x, __global float4* out) {
     int i = get_global_id(0);
     if (i >= n) return;
@@ -187,6 +195,7 @@ class Program:
         self.f82_k = cl.Kernel(program, "f82_k")
         self.beckmann_k = cl.Kernel(program, "beckmann_terms_k")
         self.erf_k = cl.Kernel(program, "erf_k")
+        self.vndf_at_k = cl.Kernel(program, "vndf_at_k")
 
     def _buf(self, a):
         import pyopencl as cl
@@ -234,6 +243,13 @@ class Program:
         flat = self._dirs(hs)
         (o,) = self._run(self.beckmann_k, len(flat), wo, np.float32(ax), np.float32(ay), np.int32(len(flat)), self._buf(flat))
         return o.reshape(hs.shape[:-1] + (4,))
+
+    def vndf_at(self, wo, ax, ay, us, beckmann=True):
+        """The visible normals (and their pdf) that microfacet_sample_visible draws for the given (n, 2) samples."""
+        flat = np.zeros((len(us), 4), np.float32)
+        flat[:, :2] = us
+        (o,) = self._run(self.vndf_at_k, len(us), wo, np.float32(ax), np.float32(ay), np.int32(beckmann), np.int32(len(us)), self._buf(flat))
+        return o[:, :3], o[:, 3]
 
     def erf(self, x):
         """(erf(x), erfinv(x)) of core/erf.cl, per x."""

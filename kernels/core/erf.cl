@@ -1,17 +1,17 @@
 // The error function and its inverse in float32, lane-generic (core/lanes.cl), for
 // the Beckmann microfacet distribution (bsdfs/microfacet.cl). OpenCL has erf but no
 // erfinv, and PoCL calls its builtins out of line; these two are inline and share
-// their accuracy statement (checked against scipy in tests/test_microfacet_beckmann.py):
+// their accuracy (measured against scipy on PoCL, tests/test_microfacet_beckmann.py):
 //
 //   lf_erf(x)     Abramowitz & Stegun 7.1.26: erf(x) = 1 - (a1 t + ... + a5 t^5) e^(-x^2),
-//                 t = 1 / (1 + p |x|), odd in x. Absolute error <= 1.5e-7 (the formula's) plus
-//                 float32 rounding; relative error grows near 0 (erf(1e-3) to ~1e-4), which the
-//                 Beckmann sampler does not mind: it uses erf only for its search interval and
-//                 the Newton iteration's starting point.
+//                 t = 1 / (1 + p |x|), odd in x. Absolute error 1.5e-7 (the formula's), 4.5e-7
+//                 with float32 rounding; the relative error grows near 0 (about 4e-4 at x = 1e-3),
+//                 which the Beckmann sampler does not mind: it uses erf only for its search
+//                 interval and the Newton iteration's starting point.
 //   lf_erfinv(x)  Giles 2010, "Approximating the erfinv function" (GPU Computing Gems, the
 //                 single-precision version): a polynomial in w = -ln((1 - x)(1 + x)), one for
-//                 w < 5 (|x| < 0.9966) and one in sqrt(w) beyond. Relative error ~4e-7
-//                 (a few ulp); |x| is held below 1 - 2^-24, so the result stays finite (|erfinv| <= ~3.9).
+//                 w < 5 (|x| < 0.9966) and one in sqrt(w) beyond. Relative error 2.4e-7 on
+//                 |x| <= 0.99999; |x| is held at or below 1 - 2^-24, so the result stays finite.
 #ifndef CORE_ERF_CL
 #define CORE_ERF_CL
 
