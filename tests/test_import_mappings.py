@@ -88,11 +88,24 @@ def test_mitsuba_rough_bsdfs_map_field_for_field(tmp_path):
     validate_scene(r.scene)
 
 
-def test_mitsuba_default_distribution_and_smooth_alpha_warn(tmp_path):
-    r = _xml('<bsdf type="roughconductor" id="a"><float name="alpha" value="0"/></bsdf><emitter type="constant"/>', tmp_path)
-    assert r.scene["materials"]["a"] == {"type": "mirror", "reflectance": [1.0, 1.0, 1.0]}
-    assert any("beckmann distribution rendered as GGX" in w for w in r.warnings)
+def test_mitsuba_distribution_is_kept_and_smooth_alpha_warns(tmp_path):
+    body = """<bsdf type="roughconductor" id="a"><float name="alpha" value="0"/></bsdf>
+<bsdf type="roughconductor" id="b"><float name="alpha" value="0.2"/><boolean name="sample_visible" value="false"/></bsdf>
+<bsdf type="roughdielectric" id="c"><string name="distribution" value="GGX"/><float name="alpha" value="0.2"/></bsdf>
+<bsdf type="roughplastic" id="d"><string name="distribution" value="beckmann"/><float name="alpha" value="0.3"/></bsdf>
+<emitter type="constant"/>"""
+    r = _xml(body, tmp_path)
+    m = r.scene["materials"]
+    assert m["a"] == {"type": "mirror", "reflectance": [1.0, 1.0, 1.0]}
     assert any("alpha below 1e-4: rendered as the smooth conductor" in w for w in r.warnings)
+    # Mitsuba's default is beckmann; ggx (any case, as Mitsuba reads it) is clfarm's default; sample_visible: no warning
+    assert m["b"]["distribution"] == "beckmann" and m["b"]["alpha"] == 0.2
+    assert "distribution" not in m["c"] and m["c"]["type"] == "rough_dielectric"
+    assert m["d"]["distribution"] == "beckmann" and m["d"]["type"] == "rough_plastic"
+    assert not any("distribution" in w or "sample_visible" in w or "line 3" in w or "line 4" in w for w in r.warnings), r.warnings
+    validate_scene(r.scene)
+    with pytest.raises(ImportRefused, match=r"roughconductor.*distribution 'phong' must be"):
+        _xml('<bsdf type="roughconductor"><string name="distribution" value="phong"/></bsdf>', tmp_path)
 
 
 def test_mitsuba_spectra_and_blackbody_become_rgb(tmp_path):

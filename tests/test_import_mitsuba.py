@@ -37,7 +37,8 @@ def test_plugins_scene_imports_to_the_expected_clfarm_scene():
     assert (cam["fov"], cam["fov_axis"]) == (40.0, "x")  # Mitsuba's fov along x, as clfarm's fov_axis x
     assert Camera.model_validate(cam).tan_half_fov(48 / 32) == pytest.approx(math.tan(math.radians(20)) * 32 / 48)
     assert s["materials"]["white"] == {"type": "diffuse", "reflectance": [0.7, 0.7, 0.7], "two_sided": True}
-    assert s["materials"]["gold"] == {"type": "rough_conductor", "alpha": 0.2, "material": "Au", "specular_reflectance": [1.0, 1.0, 1.0]}
+    gold = {"type": "rough_conductor", "distribution": "beckmann", "alpha": 0.2, "material": "Au", "specular_reflectance": [1.0, 1.0, 1.0]}
+    assert s["materials"]["gold"] == gold  # Mitsuba's default distribution, kept
     rect, sphere, cube, disk = s["shapes"]
     assert rect["type"] == "rectangle" and rect["material"] == "white"
     np.testing.assert_allclose(rect["transform"][0]["matrix"], [[5, 0, 0, 0], [0, 0, 5, 0], [0, -5, 0, 0], [0, 0, 0, 1]], atol=1e-12)
@@ -51,7 +52,7 @@ def test_plugins_scene_imports_to_the_expected_clfarm_scene():
     assert np.abs(np.linalg.norm(v[1:], axis=1) - 1.0).max() < 1e-4
     assert disk["material"] == {"type": "diffuse", "reflectance": [0.0, 0.0, 0.0], "two_sided": False}  # Mitsuba: black on an emitter
     assert s["lights"] == [{"type": "point", "position": [2.0, 3.0, 2.0], "intensity": [5.0, 5.0, 5.0]}]
-    assert any("roughconductor" in w and "line 25" in w and "beckmann distribution rendered as GGX" in w for w in result.warnings)
+    assert not any("line 25" in w for w in result.warnings)  # the roughconductor maps exactly, beckmann included
 
 
 def test_default_bsdf_is_one_sided_diffuse_and_no_emitter_gets_white_environment(tmp_path):
@@ -104,7 +105,7 @@ def test_approximations_warn_and_name_the_element(tmp_path):
     w = "\n".join(r.warnings)
     for needle in ("roughplastic", "bumpmap dropped", "plastic", "sunsky", "volpath"):
         assert needle in w
-    assert "s.xml line 2" in w  # the roughplastic's line (its beckmann distribution)
+    assert "s.xml line 2" in w  # the roughplastic's line (its coat's transmittance)
     assert r.scene["materials"]["p"]["type"] == "rough_plastic"
     assert r.scene["materials"]["t"]["alpha"] == 1e-4 and "smooth coat" in w
     (sun,) = r.scene["lights"]
@@ -136,7 +137,7 @@ def test_obj_shape_file_is_copied_and_ids_choose_the_camera(tmp_path):
 def test_cli_render_in_process_takes_xml(tmp_path):
     r = clfarm("render", DATA / "plugins.xml", "-o", tmp_path / "x.exr", "--in-process", "--spp", "1", "--resolution", "16x8")
     assert r.returncode == 0, r.stderr
-    assert (tmp_path / "x.exr").stat().st_size > 0 and "roughconductor" in r.stderr
+    assert (tmp_path / "x.exr").stat().st_size > 0 and "256-triangle fan" in r.stderr  # the importer's warnings shown
 
 
 def test_rest_import_converts_validates_and_stores_the_scene(api_farm, tmp_path):
@@ -145,7 +146,8 @@ def test_rest_import_converts_validates_and_stores_the_scene(api_farm, tmp_path)
     xml = (
         b'<scene version="3.0.0">\n<default name="r" value="0.3"/>\n'
         b'<shape type="obj"><string name="filename" value="m/tri.obj"/>'
-        b'<bsdf type="roughconductor"><string name="material" value="Cu"/></bsdf></shape>\n'
+        b'<bsdf type="roughconductor"><string name="material" value="Cu"/>'
+        b'<float name="alpha_u" value="0.1"/><float name="alpha_v" value="0.3"/></bsdf></shape>\n'
         b'<shape type="sphere"><float name="radius" value="$r"/></shape>\n</scene>'
     )
     sha = c.upload_asset(xml)
@@ -156,6 +158,7 @@ def test_rest_import_converts_validates_and_stores_the_scene(api_farm, tmp_path)
     job = resp.json()["id"]
     scene = c.http.get(f"/v1/jobs/{job}/scene").json()
     assert scene["shapes"][0]["asset"] == obj and scene["shapes"][0]["format"] == "obj"
+    assert scene["shapes"][0]["material"]["distribution"] == "beckmann"
     assert scene["shapes"][1]["radius"] == 0.3 and scene["integrator"]["spp"] == 2 and scene["film"]["width"] == 16
     # a file the XML names but the request does not list: 422 naming the element
     bad = {"import": {"format": "mitsuba", "asset": sha, "files": {}}}

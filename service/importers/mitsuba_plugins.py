@@ -228,10 +228,11 @@ def _conductor(obj: Obj, ctx: Context) -> dict:
 def _roughness(obj: Obj, ctx: Context) -> dict | None:
     """The microfacet fields of a rough plugin: ``distribution`` and ``alpha`` or ``alpha_u``/``alpha_v`` (or a
     roughness texture); None: smooth (alpha < 1e-4). ``sample_visible`` is ignored: it changes the variance, not the image."""
+    distribution = _distribution(obj)
     rough = _alphas(obj, ctx)
     if rough is None:
         return None
-    return {"distribution": _distribution(obj), **rough}
+    return {"distribution": distribution, **rough} if distribution == "beckmann" else rough  # ggx: the default
 
 
 def _distribution(obj: Obj) -> str:
