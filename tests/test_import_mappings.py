@@ -105,7 +105,7 @@ def test_mitsuba_distribution_is_kept_and_smooth_alpha_warns(tmp_path):
     assert not any("distribution" in w or "sample_visible" in w or "line 3" in w or "line 4" in w for w in r.warnings), r.warnings
     validate_scene(r.scene)
     with pytest.raises(ImportRefused, match=r"roughconductor.*distribution 'phong' must be"):
-        _xml('<bsdf type="roughconductor"><string name="distribution" value="phong"/></bsdf>', tmp_path)
+        _xml('<shape type="sphere"><bsdf type="roughconductor"><string name="distribution" value="phong"/></bsdf></shape>', tmp_path)
 
 
 def test_mitsuba_spectra_and_blackbody_become_rgb(tmp_path):
