@@ -221,6 +221,46 @@ def test_rough_dielectric_energy_is_the_single_scattering_albedo(prog, ax, ay, t
     assert abs(kept - ref) < 2.5e-3, f"sampled albedo {kept:.5f}, numeric {ref:.5f}"
 
 
+def test_the_distribution_field_is_validated_and_reaches_the_record():
+    from service.scene import SceneError, validate_scene
+    from tests.test_surface_maps import floor_scene, sun
+    from worker.scene_compile import MAT_FLAG_BECKMANN, MAT_FLAG_TWO_SIDED, material_record
+
+    def material(m):
+        return validate_scene(floor_scene(m, [sun(0.0)])).shapes[0].material
+
+    for kind in ({"type": "rough_conductor"}, {"type": "rough_dielectric"}, {"type": "rough_plastic"}):
+        beck = int(material_record(material({**kind, "distribution": "beckmann", "alpha": 0.2}))[0, 1])
+        ggx = int(material_record(material({**kind, "alpha": 0.2}))[0, 1])
+        assert beck & MAT_FLAG_BECKMANN and not ggx & MAT_FLAG_BECKMANN and beck & ~MAT_FLAG_BECKMANN == ggx, kind
+    wrapped = {"type": "two_sided", "bsdf": {"type": "rough_plastic", "distribution": "beckmann", "roughness": 0.4}}
+    assert int(material_record(material(wrapped))[0, 1]) & (MAT_FLAG_BECKMANN | MAT_FLAG_TWO_SIDED) == MAT_FLAG_BECKMANN | MAT_FLAG_TWO_SIDED
+    for bad, field in (({"type": "rough_conductor", "distribution": "phong"}, "distribution"), ({"type": "gltf_pbr", "distribution": "beckmann"}, "distribution")):
+        with pytest.raises(SceneError) as e:
+            material(bad)
+        assert field in str(e.value) and "shapes[0].material" in str(e.value), str(e.value)
+
+
+@pytest.mark.parametrize("distribution", ["ggx", "beckmann"])
+def test_the_path_tracer_renders_the_closed_form_highlight(distribution):
+    """A floor with F = 1 seen straight down under a sun 20 deg off toward +u: every pixel is
+    E f cos θi = E D(h) G1(wi) / 4 (G1(wo) = 1 along the normal), anisotropic, evaluated in float64 here:
+    the material's flag reaches the path tracer's BSDF and picks the distribution."""
+    from tests.test_microfacet import ggx_D_f64, ggx_lambda_f64
+    from tests.test_surface_maps import floor_scene, render, sun
+
+    ax, ay, theta, E = 0.3, 0.15, np.radians(20.0), 2.0
+    mat = {"type": "rough_conductor", "base_color": [1, 1, 1], "alpha_u": ax, "alpha_v": ay, "distribution": distribution}
+    img = render(floor_scene(mat, [sun(20.0)], width=8, spp=1))[..., :3]
+    wi = np.array([-np.sin(theta), 0.0, np.cos(theta)])  # toward the sun in the floor's (u, v, n) frame
+    h = (wi + [0, 0, 1]) / np.linalg.norm(wi + [0, 0, 1])
+    if distribution == "beckmann":
+        want = E * beckmann_D_f64(h[None], ax, ay)[0] * beckmann_G1_rational_f64(wi[None], ax, ay)[0] / 4
+    else:
+        want = E * ggx_D_f64(h[None], ax, ay)[0] / (1 + ggx_lambda_f64(wi[None], ax, ay)[0]) / 4
+    np.testing.assert_allclose(img, want, rtol=2e-4)
+
+
 # ---- Mitsuba 3's own implementation ----
 
 

@@ -12,10 +12,10 @@
   is seen by the camera and shadows the floor where the shadow's closed form puts
   it; its cut-out half is invisible and casts no shadow (the floor there has
   ρ/π · E cos θ). The geometry core's batch queries skip it too.
-* A roughness texture of one value r renders as roughness r; a metallicRoughness
+* A roughness texture of one value r renders as roughness r (GGX and Beckmann); a metallicRoughness
   texture whose B is 0 on one half and 1 on the other renders those halves as
   gltf_pbr with metallic 0 and 1.
-* Anisotropic roughness follows the surface's uv: a plane turned 90° about its
+* Anisotropic roughness (GGX and Beckmann) follows the surface's uv: a plane turned 90° about its
   normal with alpha_u and alpha_v exchanged renders the same highlight; without
   the exchange, a different one.
 * Errors name the field.
@@ -220,16 +220,17 @@ def test_the_geometry_cores_queries_skip_cut_out_hits():
     np.testing.assert_array_equal(q.occluded(o, d, tmax=2.5), [1, 0, 0])
 
 
-def test_a_constant_roughness_texture_is_that_roughness():
+@pytest.mark.parametrize("distribution", ["ggx", "beckmann"])
+def test_a_constant_roughness_texture_is_that_roughness(distribution):
     balls = [{"type": "sphere", "center": [x, 0.5, 0], "radius": 0.45, "material": m} for x, m in ((-1.0, "a"), (0.0, "b"), (1.0, "c"))]
 
     def picture(rough: dict):
         d = scene(balls, lights=[sun(30.0), {"type": "environment", "radiance": 0.3}], width=32, height=16, spp=4, max_depth=4)
         d["camera"] = {"eye": [0, 0.8, 4], "target": [0, 0.5, 0], "up": [0, 1, 0], "fov": 40}
         d["materials"] = {
-            "a": {"type": "rough_conductor", "material": "Cu", **rough},
-            "b": {"type": "rough_plastic", "diffuse_reflectance": [0.6, 0.2, 0.1], **rough},
-            "c": {"type": "rough_dielectric", "ior": 1.5, **rough},
+            "a": {"type": "rough_conductor", "material": "Cu", "distribution": distribution, **rough},
+            "b": {"type": "rough_plastic", "diffuse_reflectance": [0.6, 0.2, 0.1], "distribution": distribution, **rough},
+            "c": {"type": "rough_dielectric", "ior": 1.5, "distribution": distribution, **rough},
         }
         return render(d)
 
@@ -260,12 +261,13 @@ def test_a_metallic_roughness_texture_halves_equal_metallic_0_and_1():
     np.testing.assert_allclose(textured[:, right], metal[:, right], rtol=1e-4, atol=1e-6)
 
 
-def test_anisotropic_roughness_follows_the_uv_tangent():
+@pytest.mark.parametrize("distribution", ["ggx", "beckmann"])
+def test_anisotropic_roughness_follows_the_uv_tangent(distribution):
     """Seen straight down with the sun 20 deg off toward +x: the half vector tilts along x, so the
     highlight depends on the alpha along x; f is evaluated exactly (a delta light, no noise)."""
 
     def picture(ax, ay, turn):
-        mat = {"type": "rough_conductor", "material": "Al", "alpha_u": ax, "alpha_v": ay}
+        mat = {"type": "rough_conductor", "material": "Al", "alpha_u": ax, "alpha_v": ay, "distribution": distribution}
         d = floor_scene(mat, [sun(20.0)], width=8, spp=1)
         d["shapes"][0]["transform"] = [{"rotate_z": turn}, {"scale": 10.0}, {"rotate_x": -90}]
         return render(d)[..., 0]
