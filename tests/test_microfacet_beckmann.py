@@ -235,6 +235,15 @@ def test_the_distribution_field_is_validated_and_reaches_the_record():
         assert beck & MAT_FLAG_BECKMANN and not ggx & MAT_FLAG_BECKMANN and beck & ~MAT_FLAG_BECKMANN == ggx, kind
     wrapped = {"type": "two_sided", "bsdf": {"type": "rough_plastic", "distribution": "beckmann", "roughness": 0.4}}
     assert int(material_record(material(wrapped))[0, 1]) & (MAT_FLAG_BECKMANN | MAT_FLAG_TWO_SIDED) == MAT_FLAG_BECKMANN | MAT_FLAG_TWO_SIDED
+    # the programs: a scene with no Beckmann material builds the switch away (-DMICROFACET_GGX_ONLY), one with it not
+    from worker.device import default_device
+    from worker.scene_compile import compile_scene
+    from worker.scene_device import SceneBuffers
+
+    for dist, ggx_only in (("ggx", True), ("beckmann", False)):
+        cs = compile_scene(validate_scene(floor_scene({"type": "rough_conductor", "alpha": 0.2, "distribution": dist}, [sun(0.0)])))
+        assert cs.has_beckmann is not ggx_only
+        assert ("-DMICROFACET_GGX_ONLY" in SceneBuffers(default_device(), cs).kernel_args.build_options) is ggx_only
     for bad, field in (({"type": "rough_conductor", "distribution": "phong"}, "distribution"), ({"type": "gltf_pbr", "distribution": "beckmann"}, "distribution")):
         with pytest.raises(SceneError) as e:
             material(bad)

@@ -135,6 +135,13 @@ class CompiledScene:
         return bool(len(self.material_maps)) or bool(len(self.emissions) and np.any(self.emissions[:, 3] > 0))
 
     @property
+    def has_beckmann(self) -> bool:
+        """Whether a material uses the Beckmann distribution: programs for the others are built with
+        -DMICROFACET_GGX_ONLY (kernels/bsdfs/microfacet.cl), the GGX code they had before it."""
+        flags = self.materials[:, 0, 1].astype(np.int64) if len(self.materials) else np.zeros(0, np.int64)
+        return bool(np.any(flags & MAT_FLAG_BECKMANN))
+
+    @property
     def tri_normals_and_tangents(self) -> np.ndarray:
         """tri_normals, then the vertex tangents' rows (TRI_UV.tangents indexes them), then the
         vertex colours' (TRI_UV.colors)."""

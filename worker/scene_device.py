@@ -28,7 +28,8 @@ _UV = scene_records.TRI_UV.word("uv")
 
 class SceneArgs(list):
     """The SCENE_DATA_PARAMS values (a list), with ``build_options``: -DSCENE_MAPS where a
-    material has surface maps (kernels/scene/scene_data.cl: material_apply_maps)."""
+    material has surface maps (kernels/scene/scene_data.cl: material_apply_maps), -DMICROFACET_GGX_ONLY
+    where no material is Beckmann (kernels/bsdfs/microfacet.cl)."""
 
     build_options: tuple[str, ...] = ()
 
@@ -70,5 +71,6 @@ class SceneBuffers:
         self.buffers = list(values.values())
         values.update(n_lights=np.int32(cs.n_lights), env_light=np.int32(cs.env_light), n_materials=np.int32(len(cs.materials)))
         self.kernel_args = SceneArgs(SCENE_DATA_PARAMS.bind(values))
-        self.kernel_args.build_options = ("-DSCENE_MAPS",) if cs.has_surface_maps else ()
+        maps = ("-DSCENE_MAPS",) if cs.has_surface_maps else ()
+        self.kernel_args.build_options = maps + (() if cs.has_beckmann else ("-DMICROFACET_GGX_ONLY",))
         self.nbytes = sum(b.size for b in self.buffers)

@@ -178,29 +178,38 @@ inline lf beckmann_visible_pdf(lv3 wo, lv3 h, lf ax, lf ay) {
 }
 
 // ---- the rough BSDFs' distribution switch: `beckmann` per lane, GGX in one branch when no lane is Beckmann ----
+// A program built with -DMICROFACET_GGX_ONLY (worker/scene_device.py: a scene with no Beckmann
+// material) compiles the switch away: its GGX code is the code it had before Beckmann existed.
+// Without the define (every other program: tests, bdpt) the switch is live, so no build renders
+// a Beckmann record as GGX.
+#ifdef MICROFACET_GGX_ONLY
+#define MICROFACET_ANY_BECKMANN(m) 0
+#else
+#define MICROFACET_ANY_BECKMANN(m) lany(m)
+#endif
 
 inline lf microfacet_D(lv3 h, lf ax, lf ay, li beckmann) {
-    if (!lany(beckmann)) return ggx_D(h, ax, ay);
+    if (!MICROFACET_ANY_BECKMANN(beckmann)) return ggx_D(h, ax, ay);
     return beckmann ? beckmann_D(h, ax, ay) : ggx_D(h, ax, ay);
 }
 
 inline lf microfacet_G1(lv3 w, lf ax, lf ay, li beckmann) {
-    if (!lany(beckmann)) return ggx_G1(w, ax, ay);
+    if (!MICROFACET_ANY_BECKMANN(beckmann)) return ggx_G1(w, ax, ay);
     return beckmann ? beckmann_G1(w, ax, ay) : ggx_G1(w, ax, ay);
 }
 
 inline lf microfacet_G2_separable(lv3 wo, lv3 wi, lf ax, lf ay, li beckmann) {
-    if (!lany(beckmann)) return ggx_G2_separable(wo, wi, ax, ay);
+    if (!MICROFACET_ANY_BECKMANN(beckmann)) return ggx_G2_separable(wo, wi, ax, ay);
     return beckmann ? beckmann_G2_separable(wo, wi, ax, ay) : ggx_G2_separable(wo, wi, ax, ay);
 }
 
 inline lv3 microfacet_sample_visible(lv3 wo, lv2 u, lf ax, lf ay, li beckmann) {
-    if (!lany(beckmann)) return ggx_sample_visible(wo, u, ax, ay);
+    if (!MICROFACET_ANY_BECKMANN(beckmann)) return ggx_sample_visible(wo, u, ax, ay);
     return v3_sel(beckmann, beckmann_sample_visible(wo, u, ax, ay), ggx_sample_visible(wo, u, ax, ay));
 }
 
 inline lf microfacet_visible_pdf(lv3 wo, lv3 h, lf ax, lf ay, li beckmann) {
-    if (!lany(beckmann)) return ggx_visible_pdf(wo, h, ax, ay);
+    if (!MICROFACET_ANY_BECKMANN(beckmann)) return ggx_visible_pdf(wo, h, ax, ay);
     return beckmann ? beckmann_visible_pdf(wo, h, ax, ay) : ggx_visible_pdf(wo, h, ax, ay);
 }
 

@@ -20,8 +20,8 @@ def camera_args(camera: dict, film) -> list:
 
 def scene_build_options(*arg_lists) -> tuple[str, ...]:
     """The compiler defines a scene's argument lists ask for (their ``build_options``:
-    -DGEOM_ALPHA_MASKS, -DSCENE_MAPS), so that a scene without masks or maps runs the
-    programs it ran before they existed."""
+    -DGEOM_ALPHA_MASKS, -DSCENE_MAPS, -DMICROFACET_GGX_ONLY), so that a scene without masks,
+    maps or Beckmann materials runs the programs it ran before they existed."""
     return tuple(o for args in arg_lists for o in getattr(args, "build_options", ()))
 
 
