@@ -73,7 +73,8 @@ __kernel void lanes_k(float4 wo4, float ax, float ay, int beckmann_lanes, __glob
     const lf dp = rough_dielectric_pdf(wo, wi, AX, AY, BK, LF(1.5f));
 
     RoughPlastic rp;
-    rp.rho = v3(LF(0.7f), LF(0.3f), LF(0.1f)); rp.ks = one; rp.eta = LF(1.5f); rp.fdr_int = LF(FDR_INT); rp.ax = AX; rp.ay = AY; rp.beckmann = BK;
+    rp.rho = v3(LF(0.7f), LF(0.3f), LF(0.1f)); rp.ks = one; rp.eta = LF(1.5f); rp.fdr_int = LF(FDR_INT);
+    rp.ax = AX; rp.ay = AY; rp.beckmann = BK;
     const li pok = rough_plastic_sample(&rp, wo_up, ul, u, &ps);
     const lv3 pf = rough_plastic_eval(&rp, wo_up, wi);
     const lf pp = rough_plastic_pdf(&rp, wo_up, wi);

@@ -248,7 +248,8 @@ class Program:
         """The visible normals (and their pdf) that microfacet_sample_visible draws for the given (n, 2) samples."""
         flat = np.zeros((len(us), 4), np.float32)
         flat[:, :2] = us
-        (o,) = self._run(self.vndf_at_k, len(us), wo, np.float32(ax), np.float32(ay), np.int32(beckmann), np.int32(len(us)), self._buf(flat))
+        args = (wo, np.float32(ax), np.float32(ay), np.int32(beckmann), np.int32(len(us)), self._buf(flat))
+        (o,) = self._run(self.vndf_at_k, len(us), *args)
         return o[:, :3], o[:, 3]
 
     def erf(self, x):

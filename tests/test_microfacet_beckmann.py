@@ -234,7 +234,8 @@ def test_the_distribution_field_is_validated_and_reaches_the_record():
         ggx = int(material_record(material({**kind, "alpha": 0.2}))[0, 1])
         assert beck & MAT_FLAG_BECKMANN and not ggx & MAT_FLAG_BECKMANN and beck & ~MAT_FLAG_BECKMANN == ggx, kind
     wrapped = {"type": "two_sided", "bsdf": {"type": "rough_plastic", "distribution": "beckmann", "roughness": 0.4}}
-    assert int(material_record(material(wrapped))[0, 1]) & (MAT_FLAG_BECKMANN | MAT_FLAG_TWO_SIDED) == MAT_FLAG_BECKMANN | MAT_FLAG_TWO_SIDED
+    both = MAT_FLAG_BECKMANN | MAT_FLAG_TWO_SIDED
+    assert int(material_record(material(wrapped))[0, 1]) & both == both
     # the programs: a scene with no Beckmann material builds the switch away (-DMICROFACET_GGX_ONLY), one with it not
     from worker.device import default_device
     from worker.scene_compile import compile_scene
@@ -244,10 +245,10 @@ def test_the_distribution_field_is_validated_and_reaches_the_record():
         cs = compile_scene(validate_scene(floor_scene({"type": "rough_conductor", "alpha": 0.2, "distribution": dist}, [sun(0.0)])))
         assert cs.has_beckmann is not ggx_only
         assert ("-DMICROFACET_GGX_ONLY" in SceneBuffers(default_device(), cs).kernel_args.build_options) is ggx_only
-    for bad, field in (({"type": "rough_conductor", "distribution": "phong"}, "distribution"), ({"type": "gltf_pbr", "distribution": "beckmann"}, "distribution")):
+    for bad in ({"type": "rough_conductor", "distribution": "phong"}, {"type": "gltf_pbr", "distribution": "beckmann"}):
         with pytest.raises(SceneError) as e:
             material(bad)
-        assert field in str(e.value) and "shapes[0].material" in str(e.value), str(e.value)
+        assert "distribution" in str(e.value) and "shapes[0].material" in str(e.value), str(e.value)
 
 
 @pytest.mark.parametrize("distribution", ["ggx", "beckmann"])

@@ -239,7 +239,7 @@ def _distribution(obj: Obj) -> str:
     """Mitsuba's ``distribution`` (default ``beckmann``, case-insensitive as Mitsuba reads it)."""
     distribution = str(obj.get("distribution", "beckmann", ("string",))).lower()
     if distribution not in ("beckmann", "ggx"):
-        raise ImportRefused(f"{obj.label()}: distribution {distribution!r} must be \"beckmann\" or \"ggx\"")
+        raise ImportRefused(f'{obj.label()}: distribution {distribution!r} must be "beckmann" or "ggx"')
     return distribution
 
 

@@ -238,7 +238,9 @@ class MicrofacetRoughness(SurfaceMaps):
         "tangent where it has one: meshes, rectangles, spheres). "
         "Give this, `alpha` or `alpha_u`/`alpha_v`; none: alpha = 0.1 (Mitsuba's default)",
     )
-    alpha: float | None = Field(default=None, ge=ALPHA_MIN, le=1.0, description="the distribution's alpha itself (Mitsuba's `alpha`), isotropic")
+    alpha: float | None = Field(
+        default=None, ge=ALPHA_MIN, le=1.0, description="the distribution's alpha itself (Mitsuba's `alpha`), isotropic"
+    )
     alpha_u: float | None = Field(default=None, ge=ALPHA_MIN, le=1.0, description="alpha along the tangent (with `alpha_v`)")
     alpha_v: float | None = Field(default=None, ge=ALPHA_MIN, le=1.0, description="alpha along the bitangent (with `alpha_u`)")
     roughness_texture: Texture | None = Field(
