@@ -90,10 +90,11 @@ def bsdf(m, base: Path, where: str) -> dict:
         if m.base_color is not None:
             raise Unsupported(f"{where}.base_color: Mitsuba has no F82-tint conductor")
         eta, k = m.index()
-        b = {"type": "roughconductor", "distribution": "ggx", "eta": rgb(eta), "k": rgb(k), **_alphas(m, base, where)}
+        b = {"type": "roughconductor", "distribution": m.distribution, "eta": rgb(eta), "k": rgb(k), **_alphas(m, base, where)}
         b["specular_reflectance"] = rgb(m.specular_reflectance)
     elif t == "rough_dielectric":
-        b = {"type": "roughdielectric", "distribution": "ggx", "int_ior": float(m.eta()), "ext_ior": 1.0, **_alphas(m, base, where)}
+        b = {"type": "roughdielectric", "distribution": m.distribution, "int_ior": float(m.eta()), "ext_ior": 1.0}
+        b.update(_alphas(m, base, where))
     elif t == "thin_dielectric":
         b = {"type": "thindielectric", "int_ior": float(m.eta()), "ext_ior": 1.0}
     elif t == "rough_plastic":
@@ -101,7 +102,7 @@ def bsdf(m, base: Path, where: str) -> dict:
             raise Unsupported(f"{where}: Mitsuba's roughplastic takes one scalar alpha")
         b = {
             "type": "roughplastic",
-            "distribution": "ggx",
+            "distribution": m.distribution,
             "alpha": m.alphas()[0],
             "int_ior": float(m.eta()),
             "ext_ior": 1.0,

@@ -11,7 +11,7 @@
 //
 // A material record is four float4 written by worker/scene_compile.py:
 //   m[0] = (type, flags, p0, p1)   flags bit 0: two-sided, bit 1: F82 (rough conductor),
-//                                  bit 3: Beckmann (rough conductor, dielectric, plastic; else GGX)
+//                                  bit 4: Beckmann (rough conductor, dielectric, plastic; else GGX)
 //   m[1], m[2], m[3] = RGB parameters c0, c1, c2 (see each material's file; the
 //   microfacet types' parameters: kernels/layout/materials.py)
 //

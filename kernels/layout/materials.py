@@ -67,7 +67,7 @@ MATERIAL_CODES = {
 
 CODES = Constants({f"MAT_{t.upper()}": c for t, c in MATERIAL_CODES.items()}, "material type codes")
 FLAGS = Constants(
-    {"MAT_FLAG_TWO_SIDED": 1, "MAT_FLAG_F82": 2, "MAT_FLAG_MAPS": 4, "MAT_FLAG_BECKMANN": 8, "MAT_MAPS_SHIFT": 8},
+    {"MAT_FLAG_TWO_SIDED": 1, "MAT_FLAG_F82": 2, "MAT_FLAG_MAPS": 4, "MAT_FLAG_BECKMANN": 16, "MAT_MAPS_SHIFT": 8},
     "material flags (MAT_FLAG_BECKMANN: the rough types' Beckmann distribution, else GGX); "
     "the maps record's index at MAT_MAPS_SHIFT (materials with MAT_FLAG_MAPS)",
 )
