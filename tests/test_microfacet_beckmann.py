@@ -52,7 +52,9 @@ def beckmann_D_f64(h, ax, ay):
     phi = np.arctan2(h[..., 1], h[..., 0])
     c = np.maximum(cos, 1e-100)  # below the surface D is 0 anyway
     e = np.clip(1 - cos**2, 0, None) / c**2 * (np.cos(phi) ** 2 / ax**2 + np.sin(phi) ** 2 / ay**2)
-    return np.where(cos > 0, np.exp(-e) / (np.pi * ax * ay * c**4), 0.0)
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):  # grazing: exp(-e) = 0 over c^4 -> 0
+        d = np.exp(-e) / (np.pi * ax * ay * c**4)
+    return np.where((cos > 0) & np.isfinite(d), d, 0.0)
 
 
 def beckmann_G1_exact_f64(w, ax, ay):
