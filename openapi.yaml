@@ -7082,6 +7082,16 @@ components:
           minimum: 0.0
           title: Alpha Cutoff
           type: number
+        distribution:
+          default: ggx
+          description: 'the microfacet distribution: `ggx` (Trowbridge-Reitz, long tails) or `beckmann` (Gaussian slopes;
+            Mitsuba 3''s default, with Mitsuba''s rational approximation of its Smith shadowing); the alphas mean the same
+            for both'
+          enum:
+          - ggx
+          - beckmann
+          title: Distribution
+          type: string
         roughness:
           anyOf:
           - type: number
@@ -7093,9 +7103,9 @@ components:
             type: array
           - type: 'null'
           default: null
-          description: 'perceptual roughness r in [0.01, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the surface''s
-            uv tangent where it has one: meshes, rectangles, spheres). Give this, `alpha` or `alpha_u`/`alpha_v`; none: alpha
-            = 0.1 (Mitsuba''s default)'
+          description: 'perceptual roughness r in [0.01, 1], alpha = r^2; [u, v]: anisotropic (u along the surface''s uv tangent
+            where it has one: meshes, rectangles, spheres). Give this, `alpha` or `alpha_u`/`alpha_v`; none: alpha = 0.1 (Mitsuba''s
+            default)'
           title: Roughness
         alpha:
           anyOf:
@@ -7104,7 +7114,7 @@ components:
             type: number
           - type: 'null'
           default: null
-          description: the GGX alpha itself (Mitsuba's `alpha`), isotropic
+          description: the distribution's alpha itself (Mitsuba's `alpha`), isotropic
           title: Alpha
         alpha_u:
           anyOf:
@@ -7113,7 +7123,7 @@ components:
             type: number
           - type: 'null'
           default: null
-          description: GGX alpha along the tangent (with `alpha_v`)
+          description: alpha along the tangent (with `alpha_v`)
           title: Alpha U
         alpha_v:
           anyOf:
@@ -7122,7 +7132,7 @@ components:
             type: number
           - type: 'null'
           default: null
-          description: GGX alpha along the bitangent (with `alpha_u`)
+          description: alpha along the bitangent (with `alpha_u`)
           title: Alpha V
         roughness_texture:
           anyOf:
@@ -7136,13 +7146,13 @@ components:
             - $ref: '#/components/schemas/CheckerTexture'
           - type: 'null'
           default: null
-          description: perceptual roughness r per point, in the texture's first channel (linear data), GGX alpha = r^2 (isotropic,
+          description: perceptual roughness r per point, in the texture's first channel (linear data), alpha = r^2 (isotropic,
             clamped to [0.01, 1]); instead of roughness, alpha and alpha_u/alpha_v
           title: Roughness Texture
         type:
           const: rough_conductor
           default: rough_conductor
-          description: '`rough_conductor`: a GGX microfacet metal (Mitsuba''s roughconductor)'
+          description: '`rough_conductor`: a microfacet metal (Mitsuba''s roughconductor)'
           title: Type
           type: string
         material:
@@ -7320,6 +7330,16 @@ components:
           minimum: 0.0
           title: Alpha Cutoff
           type: number
+        distribution:
+          default: ggx
+          description: 'the microfacet distribution: `ggx` (Trowbridge-Reitz, long tails) or `beckmann` (Gaussian slopes;
+            Mitsuba 3''s default, with Mitsuba''s rational approximation of its Smith shadowing); the alphas mean the same
+            for both'
+          enum:
+          - ggx
+          - beckmann
+          title: Distribution
+          type: string
         roughness:
           anyOf:
           - type: number
@@ -7331,9 +7351,9 @@ components:
             type: array
           - type: 'null'
           default: null
-          description: 'perceptual roughness r in [0.01, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the surface''s
-            uv tangent where it has one: meshes, rectangles, spheres). Give this, `alpha` or `alpha_u`/`alpha_v`; none: alpha
-            = 0.1 (Mitsuba''s default)'
+          description: 'perceptual roughness r in [0.01, 1], alpha = r^2; [u, v]: anisotropic (u along the surface''s uv tangent
+            where it has one: meshes, rectangles, spheres). Give this, `alpha` or `alpha_u`/`alpha_v`; none: alpha = 0.1 (Mitsuba''s
+            default)'
           title: Roughness
         alpha:
           anyOf:
@@ -7342,7 +7362,7 @@ components:
             type: number
           - type: 'null'
           default: null
-          description: the GGX alpha itself (Mitsuba's `alpha`), isotropic
+          description: the distribution's alpha itself (Mitsuba's `alpha`), isotropic
           title: Alpha
         alpha_u:
           anyOf:
@@ -7351,7 +7371,7 @@ components:
             type: number
           - type: 'null'
           default: null
-          description: GGX alpha along the tangent (with `alpha_v`)
+          description: alpha along the tangent (with `alpha_v`)
           title: Alpha U
         alpha_v:
           anyOf:
@@ -7360,7 +7380,7 @@ components:
             type: number
           - type: 'null'
           default: null
-          description: GGX alpha along the bitangent (with `alpha_u`)
+          description: alpha along the bitangent (with `alpha_u`)
           title: Alpha V
         roughness_texture:
           anyOf:
@@ -7374,13 +7394,13 @@ components:
             - $ref: '#/components/schemas/CheckerTexture'
           - type: 'null'
           default: null
-          description: perceptual roughness r per point, in the texture's first channel (linear data), GGX alpha = r^2 (isotropic,
+          description: perceptual roughness r per point, in the texture's first channel (linear data), alpha = r^2 (isotropic,
             clamped to [0.01, 1]); instead of roughness, alpha and alpha_u/alpha_v
           title: Roughness Texture
         type:
           const: rough_dielectric
           default: rough_dielectric
-          description: '`rough_dielectric`: GGX-rough glass, reflection and refraction (Walter et al. 2007)'
+          description: '`rough_dielectric`: rough glass, reflection and refraction (Walter et al. 2007)'
           title: Type
           type: string
         ior:
@@ -7521,6 +7541,16 @@ components:
           minimum: 0.0
           title: Alpha Cutoff
           type: number
+        distribution:
+          default: ggx
+          description: 'the microfacet distribution: `ggx` (Trowbridge-Reitz, long tails) or `beckmann` (Gaussian slopes;
+            Mitsuba 3''s default, with Mitsuba''s rational approximation of its Smith shadowing); the alphas mean the same
+            for both'
+          enum:
+          - ggx
+          - beckmann
+          title: Distribution
+          type: string
         roughness:
           anyOf:
           - type: number
@@ -7532,9 +7562,9 @@ components:
             type: array
           - type: 'null'
           default: null
-          description: 'perceptual roughness r in [0.01, 1], GGX alpha = r^2; [u, v]: anisotropic (u along the surface''s
-            uv tangent where it has one: meshes, rectangles, spheres). Give this, `alpha` or `alpha_u`/`alpha_v`; none: alpha
-            = 0.1 (Mitsuba''s default)'
+          description: 'perceptual roughness r in [0.01, 1], alpha = r^2; [u, v]: anisotropic (u along the surface''s uv tangent
+            where it has one: meshes, rectangles, spheres). Give this, `alpha` or `alpha_u`/`alpha_v`; none: alpha = 0.1 (Mitsuba''s
+            default)'
           title: Roughness
         alpha:
           anyOf:
@@ -7543,7 +7573,7 @@ components:
             type: number
           - type: 'null'
           default: null
-          description: the GGX alpha itself (Mitsuba's `alpha`), isotropic
+          description: the distribution's alpha itself (Mitsuba's `alpha`), isotropic
           title: Alpha
         alpha_u:
           anyOf:
@@ -7552,7 +7582,7 @@ components:
             type: number
           - type: 'null'
           default: null
-          description: GGX alpha along the tangent (with `alpha_v`)
+          description: alpha along the tangent (with `alpha_v`)
           title: Alpha U
         alpha_v:
           anyOf:
@@ -7561,7 +7591,7 @@ components:
             type: number
           - type: 'null'
           default: null
-          description: GGX alpha along the bitangent (with `alpha_u`)
+          description: alpha along the bitangent (with `alpha_u`)
           title: Alpha V
         roughness_texture:
           anyOf:
@@ -7575,15 +7605,15 @@ components:
             - $ref: '#/components/schemas/CheckerTexture'
           - type: 'null'
           default: null
-          description: perceptual roughness r per point, in the texture's first channel (linear data), GGX alpha = r^2 (isotropic,
+          description: perceptual roughness r per point, in the texture's first channel (linear data), alpha = r^2 (isotropic,
             clamped to [0.01, 1]); instead of roughness, alpha and alpha_u/alpha_v
           title: Roughness Texture
         type:
           const: rough_plastic
           default: rough_plastic
-          description: '`rough_plastic`: a Lambertian base under a GGX-rough dielectric coat, Mitsuba 3''s roughplastic: the
-            base is lit through the rough coat''s transmittance, tabulated over the angle, and its interreflections take the
-            coat''s internal reflectance (with a roughness_texture: the smooth coat''s Fresnel transmittance and diffuse reflectance;
+          description: '`rough_plastic`: a Lambertian base under a rough dielectric coat, Mitsuba 3''s roughplastic: the base
+            is lit through the rough coat''s transmittance, tabulated over the angle, and its interreflections take the coat''s
+            internal reflectance (with a roughness_texture: the smooth coat''s Fresnel transmittance and diffuse reflectance;
             anisotropic: the coat''s table is the isotropic one of alpha sqrt(alpha_u alpha_v))'
           title: Type
           type: string

@@ -1,6 +1,6 @@
 """Mitsuba XML scenes rendered by clfarm after import agree with Mitsuba 3's own renders of the same XML.
 
-tests/data/import/mitsuba/NAME.exr is Mitsuba 3.9.1's render (scalar_rgb, 1024 spp) of
+tests/data/import/mitsuba/NAME.exr is Mitsuba 3.9.1's render (scalar_rgb, 1024 spp or more) of
 NAME.xml beside it, made by ``python -m bench.mitsuba_import_references``. Together the scenes
 hold every plugin docs/import.md calls supported: sensors perspective (cornell_box, metals,
 glass, textured, wrap, normalmap), thinlens (rough), orthographic (ortho_envmap); rfilters box,
@@ -13,6 +13,7 @@ roughconductor, roughdielectric, thindielectric (rough), dielectric (glass), rou
 plastic (plastic: Mitsuba's default and nonlinear, a tinted coat, a bitmap and a twosided
 checkerboard diffuse_reflectance; its reference at 4096 spp),
 roughdielectric under point, spot and directional emitters (rough_glass),
+roughconductor and roughdielectric with the Beckmann distribution (beckmann),
 normalmap (normalmap: approximated, its warning expected); the once approximated plastic,
 roughplastic and emitting disk beside a roughdielectric (approximated: bounds of their own,
 under an area light and an environment, see below); textures bitmap (textured; wrap:
@@ -47,6 +48,7 @@ SCENES = {
     "textured": (128, []),
     "rough": (1024, []),
     "rough_glass": (512, []),
+    "beckmann": (512, []),
     "ortho_envmap": (128, []),
     "wrap": (64, []),
     "normalmap": (128, ["the tangent frame"]),

@@ -76,6 +76,7 @@ PRIM_FLAG_DISK = scene_records.PRIM_FLAGS["PRIM_FLAG_DISK"]
 MAT_FLAG_TWO_SIDED = materials.FLAGS["MAT_FLAG_TWO_SIDED"]
 MAT_FLAG_F82 = materials.FLAGS["MAT_FLAG_F82"]
 MAT_FLAG_NONLINEAR = materials.FLAGS["MAT_FLAG_NONLINEAR"]
+MAT_FLAG_BECKMANN = materials.FLAGS["MAT_FLAG_BECKMANN"]
 MATERIAL_CODES = materials.MATERIAL_CODES
 MATERIAL_DTYPE = np.dtype(materials.MATERIAL.numpy_dtype())
 LIGHT_DTYPE = np.dtype(lights.LIGHT.numpy_dtype())
@@ -141,6 +142,13 @@ class CompiledScene:
     def has_surface_maps(self) -> bool:
         """Whether a material has maps or an emitter a texture: programs need -DSCENE_MAPS."""
         return bool(len(self.material_maps)) or bool(len(self.emissions) and np.any(self.emissions[:, 3] > 0))
+
+    @property
+    def has_beckmann(self) -> bool:
+        """Whether a material uses the Beckmann distribution: programs for the others are built with
+        -DMICROFACET_GGX_ONLY (kernels/bsdfs/microfacet.cl), the GGX code they had before it."""
+        flags = self.materials[:, 0, 1].astype(np.int64) if len(self.materials) else np.zeros(0, np.int64)
+        return bool(np.any(flags & MAT_FLAG_BECKMANN))
 
     @property
     def tri_normals_and_tangents(self) -> np.ndarray:
@@ -278,6 +286,8 @@ def _microfacet_record(m, rec: np.ndarray, coat: RoughCoat | None = None) -> Non
     else:
         rec["p0"], rec["p1"] = m.metallic, m.roughness
         rec["c0"] = m.base_color
+    if isinstance(m, (RoughConductor, RoughDielectric, RoughPlastic)) and m.distribution == "beckmann":
+        rec["flags"] = int(rec["flags"]) | MAT_FLAG_BECKMANN
 
 
 def plastic_specular_weight(specular_reflectance, rho_mean: float) -> float:

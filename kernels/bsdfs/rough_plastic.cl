@@ -2,7 +2,7 @@
 // of index eta (relative to the outside), Mitsuba 3's `roughplastic` (Weidlich &
 // Wilkie 2007, "Arbitrarily Layered Micro-Facet Surfaces"):
 //
-//   f = ks F(wo.h) D(h) G2(wo, wi) / (4 wo.z wi.z)                              specular (GGX, microfacet.cl;
+//   f = ks F(wo.h) D(h) G2(wo, wi) / (4 wo.z wi.z)                              specular (GGX or Beckmann, microfacet.cl;
 //                                                                                G2 = G1(wo) G1(wi) as Mitsuba's roughplastic)
 //     + rho t(wi.z) t(wo.z) / (pi eta^2 (1 - R_int rho))                        diffuse
 //
@@ -41,7 +41,8 @@ typedef struct {
     lv3 ks;      // specular reflectance multiplier of the coat (1 for a physical coat)
     lf eta;      // coat index / outside index
     lf fdr_int;  // diffuse Fresnel reflectance of the coat from inside (index 1/eta)
-    lf ax, ay;   // GGX alpha of the coat
+    lf ax, ay;   // alpha of the coat
+    li beckmann; // the coat's distribution: Beckmann (a lane mask), else GGX
     __global const float* tables;  // where the coat tables lie (the materials buffer: material_rough_plastic)
     li coat_at;  // the float index in `tables` of this coat's transmittance table, or 0: the smooth coat's 1 - F
 } RoughPlastic;
@@ -84,7 +85,7 @@ inline lv3 rough_plastic_eval(const RoughPlastic* p, lv3 wo, lv3 wi) {
     h = v3_scale(h, lf_rsqrt(ok ? hl : LF(1.0f)));
     lf cos_t;
     lf Fh = fresnel_dielectric(v3_dot(wo, h), p->eta, &cos_t);
-    lf spec = Fh * ggx_D(h, p->ax, p->ay) * ggx_G2_separable(wo, wi, p->ax, p->ay) / (4.0f * wo.z);
+    lf spec = Fh * microfacet_D(h, p->ax, p->ay, p->beckmann) * microfacet_G2_separable(wo, wi, p->ax, p->ay, p->beckmann) / (4.0f * wo.z);
     lf dk = rough_plastic_transmittance(p, wi.z) * rough_plastic_transmittance(p, wo.z) * wi.z * INV_PI_F / (p->eta * p->eta);
     lv3 diff = v3(p->rho.x / (1.0f - p->fdr_int * p->rho.x), p->rho.y / (1.0f - p->fdr_int * p->rho.y),
                   p->rho.z / (1.0f - p->fdr_int * p->rho.z));
@@ -99,7 +100,7 @@ inline lf rough_plastic_pdf(const RoughPlastic* p, lv3 wo, lv3 wi) {
     lf hl = v3_dot(h, h);
     ok = ok & (hl > 0.0f);
     h = v3_scale(h, lf_rsqrt(ok ? hl : LF(1.0f)));
-    lf spec = ggx_G1(wo, p->ax, p->ay) * ggx_D(h, p->ax, p->ay) / (4.0f * wo.z);
+    lf spec = microfacet_G1(wo, p->ax, p->ay, p->beckmann) * microfacet_D(h, p->ax, p->ay, p->beckmann) / (4.0f * wo.z);
     return ok ? ps * spec + (1.0f - ps) * wi.z * INV_PI_F : LF(0.0f);
 }
 
@@ -108,7 +109,7 @@ inline li rough_plastic_sample(const RoughPlastic* p, lv3 wo, lf u_lobe, lv2 u, 
     li spec = u_lobe < ps;
     lv3 wi = v3_splat(LF(0.0f));
     if (lany(spec)) {
-        lv3 h = ggx_sample_visible(wo, u, p->ax, p->ay);
+        lv3 h = microfacet_sample_visible(wo, u, p->ax, p->ay, p->beckmann);
         wi = v3_sub(v3_scale(h, 2.0f * v3_dot(wo, h)), wo);
     }
     if (!lall(spec)) wi = v3_sel(spec, wi, square_to_cosine_hemisphere(u));

@@ -12,7 +12,8 @@ ks / k (0 elsewhere; a Blinn-Phong kd texture is clamped to 1 - c1), c2 =
 conductor tint. The microfacet-era types (codes >= MAT_ROUGH_CONDUCTOR: their
 p1 is a parameter, not a texture index, but for the two plastics, whose p1 is
 the texture index + 1 of diffuse_reflectance: kernels/scene/scene_data.cl,
-material_apply_texture):
+material_apply_texture; flag MAT_FLAG_BECKMANN: rough_conductor, rough_dielectric
+and rough_plastic use the Beckmann distribution, else GGX):
 
   rough_conductor   p0 = alpha_u, p1 = alpha_v; c0 = eta | F0, c1 = k | F82 tint
                     (flags MAT_FLAG_F82: the reflectance-colour mode), c2 = scale
@@ -80,9 +81,9 @@ MATERIAL_CODES = {
 
 CODES = Constants({f"MAT_{t.upper()}": c for t, c in MATERIAL_CODES.items()}, "material type codes")
 FLAGS = Constants(
-    {"MAT_FLAG_TWO_SIDED": 1, "MAT_FLAG_F82": 2, "MAT_FLAG_MAPS": 4, "MAT_FLAG_NONLINEAR": 8, "MAT_MAPS_SHIFT": 8},
-    "material flags (MAT_FLAG_NONLINEAR: plastic, rough_plastic); the maps record's index at MAT_MAPS_SHIFT "
-    "(materials with MAT_FLAG_MAPS)",
+    {"MAT_FLAG_TWO_SIDED": 1, "MAT_FLAG_F82": 2, "MAT_FLAG_MAPS": 4, "MAT_FLAG_NONLINEAR": 8, "MAT_FLAG_BECKMANN": 16, "MAT_MAPS_SHIFT": 8},
+    "material flags (MAT_FLAG_NONLINEAR: plastic, rough_plastic; MAT_FLAG_BECKMANN: the rough types' Beckmann "
+    "distribution, else GGX); the maps record's index at MAT_MAPS_SHIFT (materials with MAT_FLAG_MAPS)",
 )
 
 MATERIAL = Record(
