@@ -22,7 +22,7 @@ KERNEL = """
 #include "integrators/photon_gather.cl"
 
 __kernel void estimate_k(__global const float4* q_pos, __global const float4* q_n,
-                         __global const float4* pos, __global const float4* dir_power,
+                         __global const float* pos, int stride, __global const float4* dir_power,
                          __global const int4* table, __global const int* starts,
                          __global const char4* offsets, int n_offsets, uint mask, float4 grid,
                          float r_max, int k, __global float4* out) {
@@ -32,7 +32,7 @@ __kernel void estimate_k(__global const float4* q_pos, __global const float4* q_
     m.c0 = (float3)(1.0f); m.c1 = (float3)(0.0f); m.c2 = (float3)(0.0f);
     float3 n = q_n[i].xyz, tt, tb;
     onb_from_normal(n, &tt, &tb);
-    float3 L = photon_estimate(&m, q_pos[i].xyz, (float3)(0.0f, 0.0f, 1.0f), tt, tb, n, n, pos, dir_power,
+    float3 L = photon_estimate(&m, q_pos[i].xyz, (float3)(0.0f, 0.0f, 1.0f), tt, tb, n, n, pos, stride, dir_power,
                                table, starts, offsets, n_offsets, mask, grid, r_max, k);
     out[i] = (float4)(L, 0.0f);
 }
@@ -119,7 +119,7 @@ def gather(estimate_kernel, ph, q, qn, r_max, k, split):
     out = np.empty((len(q), 4), np.float32)
     out_buf = cl.Buffer(device.ctx, mf.WRITE_ONLY, out.nbytes)
     kernel(
-        device.queue, (len(q),), None, buf(four(q)), buf(four(qn)), buf(grid.pos), buf(grid.dir_power), buf(grid.table),
+        device.queue, (len(q),), None, buf(four(q)), buf(four(qn)), buf(grid.pos), np.int32(grid.pos.shape[1]), buf(grid.dir_power), buf(grid.table),
         buf(grid.starts), buf(grid.offsets), np.int32(len(grid.offsets)), np.uint32(grid.mask), grid.grid_arg,
         np.float32(r_max), np.int32(k), out_buf,
     )  # fmt: skip
@@ -165,8 +165,8 @@ def test_every_photon_is_found_in_its_cell():
     rng = np.random.default_rng(1)
     ph = corner_photons(rng, 5_000)
     grid = build_grid(ph, 0.03)
-    assert sorted(map(tuple, grid.pos[:, :3].round(6))) == sorted(map(tuple, ph["pos"].astype(np.float32).round(6)))
-    cells = np.floor((grid.pos[:, :3] - grid.origin) * np.float32(grid.inv_cell)).astype(np.int32)
+    assert sorted(map(tuple, grid.positions.round(6))) == sorted(map(tuple, ph["pos"].astype(np.float32).round(6)))
+    cells = np.floor((grid.positions - grid.origin) * np.float32(grid.inv_cell)).astype(np.int32)
     used = grid.table[grid.table[:, 3] >= 0]
     assert len(used) == len(grid.starts) - 1 <= (grid.mask + 1) // 2
     for key_x, key_y, key_z, c in used:

@@ -4,7 +4,7 @@ A photon is (position, surface normal, incoming direction, power). The photons o
 pass are sorted into a uniform grid of cells of edge ``r_max / split`` (split chosen
 per map from its density, `cell_split`; docs/photon-mapping.md); the photons
 of one cell are contiguous on the device (sorted by cell, rows of cells next to each
-other), and a compact open-addressing hash table maps a cell's integer coordinates to
+other; positions as planes of x, y, z and normal bits, which the gather tests 8 at a time), and a compact open-addressing hash table maps a cell's integer coordinates to
 its photon range. Only non-empty cells are in the table, and a lookup compares the
 cell's coordinates, so a cell is never confused with another that shares its hash.
 
@@ -93,9 +93,14 @@ def search_offsets(reach: int) -> np.ndarray:
     return np.concatenate([d[order], bound[order, None]], axis=1).astype(np.int8)
 
 
+# Photons the gather tests at once (PHOTON_LANES in photon_gather.cl): each position plane
+# is padded by as many entries past the last photon, so a vector load stays in the buffer.
+LANES = 8
+
+
 @dataclass
 class PhotonGrid:
-    pos: np.ndarray  # (n, 4) float32, sorted by cell: position, normal (octahedral bits)
+    pos: np.ndarray  # (4, n + LANES) float32 planes, sorted by cell: x, y, z, normal (octahedral bits)
     dir_power: np.ndarray  # (n, 2, 4) float32: direction the photon came from, power (one cache line apart at most)
     table: np.ndarray  # (slots, 4) int32: cell coordinates, cell index (EMPTY: unused slot)
     starts: np.ndarray  # (cells + 1,) int32: photons of cell c are [starts[c], starts[c + 1])
@@ -105,6 +110,15 @@ class PhotonGrid:
     inv_cell: float
     r_max: float
     split: float
+
+    @property
+    def count(self) -> int:
+        return self.pos.shape[1] - LANES
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(n, 3) float32: the photon positions, in the grid's (cell) order."""
+        return self.pos[:3, : self.count].T
 
     @property
     def grid_arg(self) -> np.ndarray:
@@ -172,10 +186,11 @@ def build_grid(photons: np.ndarray, r_max: float, split: float | None = None, k:
         out[:, :3] = a[order]
         return out
 
-    pos4 = four(pos)
-    pos4[:, 3] = photons["normal"][order].view(np.float32)
+    planes = np.zeros((4, n + LANES), np.float32)
+    planes[:3, :n] = pos[order].T
+    planes[3, :n] = photons["normal"][order].view(np.float32)
     return PhotonGrid(
-        pos=pos4,
+        pos=planes,
         dir_power=np.stack([four(photons["dir"]), four(photons["power"])], axis=1),
         table=table,
         starts=starts,

@@ -40,33 +40,29 @@ inline int2 photon_cell_range(__global const int4* table, __global const int* st
     }
 }
 
-// Whether a photon's surface normal (octahedral bits) is within acos(0.9) of ng:
+// Photons tested at once: the distance and normal tests of a cell's photons run on
+// vectors of PHOTON_LANES (one AVX2 register of floats), over the position planes.
+#define PHOTON_LANES 8
+#define PHOTON_LANE_VEC float8
+#define PHOTON_LANE_IVEC int8
+#define PHOTON_LANE_UVEC uint8
+#define PHOTON_VLOAD vload8
+
+// Lanes (as -1) whose photon normal (octahedral bits e) is within acos(0.9) of ng:
 // dot(normalize(v), ng) >= 0.9 for the decoded v, without the square root and division.
-inline int photon_normal_matches(uint e, float3 ng) {
-    float2 q = (float2)((float)(e & 0xFFFFu), (float)(e >> 16)) * (2.0f / 65535.0f) - 1.0f;
-    float3 v = (float3)(q.x, q.y, 1.0f - fabs(q.x) - fabs(q.y));
-    float t = fmax(-v.z, 0.0f);
-    v.x += v.x >= 0.0f ? -t : t;
-    v.y += v.y >= 0.0f ? -t : t;
-    float c = dot(v, ng);
-    return c > 0.0f && c * c >= 0.81f * dot(v, v);
+inline PHOTON_LANE_IVEC photon_normals_match(PHOTON_LANE_UVEC e, float3 ng) {
+    PHOTON_LANE_VEC qx = convert_float8(e & 0xFFFFu) * (2.0f / 65535.0f) - 1.0f;
+    PHOTON_LANE_VEC qy = convert_float8(e >> 16) * (2.0f / 65535.0f) - 1.0f;
+    PHOTON_LANE_VEC vz = 1.0f - fabs(qx) - fabs(qy);
+    PHOTON_LANE_VEC t = select((PHOTON_LANE_VEC)(0.0f), -vz, vz < 0.0f);   // max(-vz, 0)
+    PHOTON_LANE_VEC vx = qx + select(t, -t, isgreaterequal(qx, 0.0f));
+    PHOTON_LANE_VEC vy = qy + select(t, -t, isgreaterequal(qy, 0.0f));
+    PHOTON_LANE_VEC c = vx * ng.x + vy * ng.y + vz * ng.z;
+    return (c > 0.0f) & (c * c >= 0.81f * (vx * vx + vy * vy + vz * vz));
 }
 
-// Max-heap of (squared distance, photon) in d2s/ids: the root is the farthest kept.
-inline void photon_heap_push(float* d2s, int* ids, int n, float d2, int id) {
-    int i = n;
-    while (i > 0) {
-        int parent = (i - 1) >> 1;
-        if (d2s[parent] >= d2) break;
-        d2s[i] = d2s[parent]; ids[i] = ids[parent];
-        i = parent;
-    }
-    d2s[i] = d2; ids[i] = id;
-}
-
-// Replace the root (the farthest) by a closer photon and restore the heap of n.
-inline void photon_heap_replace_root(float* d2s, int* ids, int n, float d2, int id) {
-    int i = 0;
+// Restore the max-heap property below i (the root is the farthest kept).
+inline void photon_heap_sift_down(float* d2s, int* ids, int n, int i, float d2, int id) {
     for (;;) {
         int l = 2 * i + 1;
         if (l >= n) break;
@@ -78,9 +74,12 @@ inline void photon_heap_replace_root(float* d2s, int* ids, int n, float d2, int 
     d2s[i] = d2; ids[i] = id;
 }
 
-// Photon estimate of reflected radiance at s toward wo (both in world space).
+// Photon estimate of reflected radiance at p toward wo_l (local frame tt, tb, ns).
+// pos: the position planes x, y, z and the normal bits, `stride` floats apart (each
+// padded with PHOTON_LANES entries past the last photon, so a vector load at any photon
+// stays in the buffer).
 inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 tt, float3 tb, float3 ns, float3 ng,
-                              __global const float4* pos, __global const float4* dir_power,
+                              __global const float* pos, int stride, __global const float4* dir_power,
                               __global const int4* table, __global const int* starts, __global const char4* offsets,
                               int n_offsets, uint mask, float4 grid, float r_max, int k_max) {
     float3 g = (p - grid.xyz) * grid.w;
@@ -91,8 +90,15 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
     float r2max = r_max * r_max;
     float d2s[PHOTON_MAX_NEAREST];
     int ids[PHOTON_MAX_NEAREST];
+    float lane_d2[PHOTON_LANES];
     int n = 0;
     float bound = r2max;   // search radius^2: r_max, then the k-th nearest kept
+    __global const float* px = pos;
+    __global const float* py = pos + stride;
+    __global const float* pz = pos + 2 * stride;
+    __global const uint* pn = (__global const uint*)(pos + 3 * stride);
+    const PHOTON_LANE_IVEC lane = (PHOTON_LANE_IVEC)(0, 1, 2, 3, 4, 5, 6, 7);
+    const PHOTON_LANE_IVEC lane_bit = (PHOTON_LANE_IVEC)(1, 2, 4, 8, 16, 32, 64, 128);
     // Mirror the visiting order per axis so that of two cells equally far in the table the
     // one on p's side comes first: the k nearest fill sooner, the search radius falls sooner.
     int3 side = select((int3)(1), (int3)(-1), isgreaterequal(f, (float3)(0.5f)));
@@ -105,20 +111,37 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
         float3 gap = select((float3)(0.0f), select(f - d - 1.0f, d - f, d > 0.0f), d != 0.0f);
         if (dot(gap, gap) * edge2 >= bound) continue;
         int2 range = photon_cell_range(table, starts, mask, c0 + convert_int3(off.xyz));
-        for (int j = range.x; j < range.y; ++j) {
-            float4 pj = pos[j];
-            float3 dj = pj.xyz - p;
-            float d2 = dot(dj, dj);
-            if (d2 >= bound) continue;
+        for (int j0 = range.x; j0 < range.y; j0 += PHOTON_LANES) {
+            PHOTON_LANE_VEC dx = PHOTON_VLOAD(0, px + j0) - p.x;
+            PHOTON_LANE_VEC dy = PHOTON_VLOAD(0, py + j0) - p.y;
+            PHOTON_LANE_VEC dz = PHOTON_VLOAD(0, pz + j0) - p.z;
+            PHOTON_LANE_VEC d2 = dx * dx + dy * dy + dz * dz;
+            PHOTON_LANE_IVEC ok = (d2 < bound) & (lane < range.y - j0);
+            if (!any(ok)) continue;
             // Only photons on a surface like this one count: not those of a wall meeting
             // it at a corner (colour would bleed), nor of the other side of a thin wall.
-            if (!photon_normal_matches(as_uint(pj.w), ng)) continue;
-            if (n < k_max) {
-                photon_heap_push(d2s, ids, n, d2, j);
-                if (++n == k_max) bound = d2s[0];
-            } else {
-                photon_heap_replace_root(d2s, ids, n, d2, j);
-                bound = d2s[0];
+            ok &= photon_normals_match(PHOTON_VLOAD(0, pn + j0), ng);
+            PHOTON_LANE_IVEC b = ok & lane_bit;
+            int bits = b.s0 | b.s1 | b.s2 | b.s3 | b.s4 | b.s5 | b.s6 | b.s7;
+            if (bits == 0) continue;
+            vstore8(d2, 0, lane_d2);
+            while (bits) {   // the photons in the lanes set, in order: as a scalar scan would take them
+                int i = 31 - clz(bits & -bits);
+                bits &= bits - 1;
+                float d2i = lane_d2[i];
+                if (d2i >= bound) continue;   // the radius fell since the vector test
+                if (n < k_max) {
+                    // Filling: kept unordered, made a heap once full (cheaper than k pushes
+                    // that each climb to the root, as nearest-first photons would).
+                    d2s[n] = d2i; ids[n] = j0 + i;
+                    if (++n == k_max) {
+                        for (int h = k_max / 2 - 1; h >= 0; --h) photon_heap_sift_down(d2s, ids, n, h, d2s[h], ids[h]);
+                        bound = d2s[0];
+                    }
+                } else {
+                    photon_heap_sift_down(d2s, ids, n, 0, d2i, j0 + i);   // replaces the farthest
+                    bound = d2s[0];
+                }
             }
         }
     }
@@ -129,11 +152,21 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
     int full = (n == k_max && k_max > 1);
     float r2 = full ? d2s[0] : r2max;
     float3 sum = (float3)(0.0f);
-    for (int q = full; q < n; ++q) {
-        int j = ids[q];
-        float3 wi_l = to_local(dir_power[2 * j].xyz, tt, tb, ns);
-        if (wi_l.z <= 1e-4f) continue;
-        sum += bsdf_eval(m, wo_l, wi_l) / wi_l.z * dir_power[2 * j + 1].xyz;   // f_r (eval includes cos)
+    if (m->type == MAT_DIFFUSE) {
+        // f_r is the constant albedo / pi (wherever wo and wi are above the surface): the
+        // sum of the powers arriving from above, times f_r once.
+        for (int q = full; q < n; ++q) {
+            int j = ids[q];
+            if (dot(dir_power[2 * j].xyz, ns) > 1e-4f) sum += dir_power[2 * j + 1].xyz;
+        }
+        sum *= wo_l.z > 0.0f ? m->c0 * INV_PI_F : (float3)(0.0f);
+    } else {
+        for (int q = full; q < n; ++q) {
+            int j = ids[q];
+            float3 wi_l = to_local(dir_power[2 * j].xyz, tt, tb, ns);
+            if (wi_l.z <= 1e-4f) continue;
+            sum += bsdf_eval(m, wo_l, wi_l) / wi_l.z * dir_power[2 * j + 1].xyz;   // f_r (eval includes cos)
+        }
     }
     return sum * (1.0f / (PI_F * r2));
 }
@@ -143,7 +176,7 @@ __kernel void photon_gather(
     SCENE_DATA_PARAMS,
     CAMERA_TILE_PARAMS,
     uint seed, int max_depth, int use_nee,
-    __global const float4* restrict ph_pos,
+    __global const float* restrict ph_pos, int ph_stride,
     __global const float4* restrict ph_dir_power,
     __global const int4* restrict ph_table,
     __global const int* restrict ph_starts,
@@ -210,7 +243,7 @@ __kernel void photon_gather(
                                       &shadow.o, &shadow.d, &shadow.tmax) &&
                 !scene_occluded(&geo, &shadow))
                 L += beta * f * ls.Le / ls.pdf;
-            L += beta * photon_estimate(&m, s.p, wo_l, tt, tb, ns, ng, ph_pos, ph_dir_power, ph_table,
+            L += beta * photon_estimate(&m, s.p, wo_l, tt, tb, ns, ng, ph_pos, ph_stride, ph_dir_power, ph_table,
                                         ph_starts, ph_offsets, ph_n_offsets, ph_mask, ph_grid, r_max, k_max);
             break;
         }
