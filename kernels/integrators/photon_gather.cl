@@ -46,7 +46,17 @@ inline int2 photon_cell_range(__global const int4* table, __global const int* st
 #define PHOTON_LANE_VEC float8
 #define PHOTON_LANE_IVEC int8
 #define PHOTON_LANE_UVEC uint8
-#define PHOTON_VLOAD vload8
+// Element by element, which the compiler makes one unaligned load: PoCL's vload8 and
+// any() are calls, not inlined (perf: 8 % of the gather).
+#define PHOTON_VLOAD(p) ((PHOTON_LANE_VEC)((p)[0], (p)[1], (p)[2], (p)[3], (p)[4], (p)[5], (p)[6], (p)[7]))
+#define PHOTON_VLOAD_U(p) ((PHOTON_LANE_UVEC)((p)[0], (p)[1], (p)[2], (p)[3], (p)[4], (p)[5], (p)[6], (p)[7]))
+
+inline int photon_lane_bits(PHOTON_LANE_IVEC ok) {
+    PHOTON_LANE_IVEC b = ok & (PHOTON_LANE_IVEC)(1, 2, 4, 8, 16, 32, 64, 128);
+    int4 h = b.lo | b.hi;
+    int2 q = h.lo | h.hi;
+    return q.x | q.y;
+}
 
 // Lanes (as -1) whose photon normal (octahedral bits e) is within acos(0.9) of ng:
 // dot(normalize(v), ng) >= 0.9 for the decoded v, without the square root and division.
@@ -54,19 +64,22 @@ inline PHOTON_LANE_IVEC photon_normals_match(PHOTON_LANE_UVEC e, float3 ng) {
     PHOTON_LANE_VEC qx = convert_float8(e & 0xFFFFu) * (2.0f / 65535.0f) - 1.0f;
     PHOTON_LANE_VEC qy = convert_float8(e >> 16) * (2.0f / 65535.0f) - 1.0f;
     PHOTON_LANE_VEC vz = 1.0f - fabs(qx) - fabs(qy);
-    PHOTON_LANE_VEC t = select((PHOTON_LANE_VEC)(0.0f), -vz, vz < 0.0f);   // max(-vz, 0)
-    PHOTON_LANE_VEC vx = qx + select(t, -t, isgreaterequal(qx, 0.0f));
-    PHOTON_LANE_VEC vy = qy + select(t, -t, isgreaterequal(qy, 0.0f));
+    // (vector ?: rather than select() and isgreaterequal(), which PoCL leaves as calls)
+    PHOTON_LANE_VEC t = vz < 0.0f ? -vz : (PHOTON_LANE_VEC)(0.0f);   // max(-vz, 0)
+    PHOTON_LANE_VEC vx = qx + (qx >= 0.0f ? -t : t);
+    PHOTON_LANE_VEC vy = qy + (qy >= 0.0f ? -t : t);
     PHOTON_LANE_VEC c = vx * ng.x + vy * ng.y + vz * ng.z;
     return (c > 0.0f) & (c * c >= 0.81f * (vx * vx + vy * vy + vz * vz));
 }
 
-// Restore the max-heap property below i (the root is the farthest kept).
+// Put (d2, id) at i and restore the max-heap property below it (the root is the farthest
+// kept). d2s[n] is -1 (a sentinel below every distance), so the larger child is picked
+// without a branch on l + 1 < n: the comparisons of distances are the only branches.
 inline void photon_heap_sift_down(float* d2s, int* ids, int n, int i, float d2, int id) {
     for (;;) {
         int l = 2 * i + 1;
         if (l >= n) break;
-        int c = (l + 1 < n && d2s[l + 1] > d2s[l]) ? l + 1 : l;
+        int c = l + (d2s[l + 1] > d2s[l]);
         if (d2s[c] <= d2) break;
         d2s[i] = d2s[c]; ids[i] = ids[c];
         i = c;
@@ -88,9 +101,9 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
     float3 f = g - cf;                                  // position in the cell, [0, 1]
     float edge = 1.0f / grid.w, edge2 = edge * edge;
     float r2max = r_max * r_max;
-    float d2s[PHOTON_MAX_NEAREST];
+    float d2s[PHOTON_MAX_NEAREST + 1];   // + the sentinel of photon_heap_sift_down
     int ids[PHOTON_MAX_NEAREST];
-    float lane_d2[PHOTON_LANES];
+    float lane_d2[PHOTON_LANES] __attribute__((aligned(32)));
     int n = 0;
     float bound = r2max;   // search radius^2: r_max, then the k-th nearest kept
     __global const float* px = pos;
@@ -98,35 +111,32 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
     __global const float* pz = pos + 2 * stride;
     __global const uint* pn = (__global const uint*)(pos + 3 * stride);
     const PHOTON_LANE_IVEC lane = (PHOTON_LANE_IVEC)(0, 1, 2, 3, 4, 5, 6, 7);
-    const PHOTON_LANE_IVEC lane_bit = (PHOTON_LANE_IVEC)(1, 2, 4, 8, 16, 32, 64, 128);
     // Mirror the visiting order per axis so that of two cells equally far in the table the
     // one on p's side comes first: the k nearest fill sooner, the search radius falls sooner.
-    int3 side = select((int3)(1), (int3)(-1), isgreaterequal(f, (float3)(0.5f)));
+    int3 side = f >= 0.5f ? (int3)(-1) : (int3)(1);
     for (int o = 0; o < n_offsets; ++o) {
         char4 off = offsets[o];
         off.xyz = convert_char3(convert_int3(off.xyz) * side);
         if ((float)off.w * edge2 >= bound) break;   // this cell and all later ones are too far
         float3 d = convert_float3(off.xyz);
         // distance from p to the cell's box, per axis, in cell edges
-        float3 gap = select((float3)(0.0f), select(f - d - 1.0f, d - f, d > 0.0f), d != 0.0f);
+        float3 gap = d != 0.0f ? (d > 0.0f ? d - f : f - d - 1.0f) : (float3)(0.0f);
         if (dot(gap, gap) * edge2 >= bound) continue;
         int2 range = photon_cell_range(table, starts, mask, c0 + convert_int3(off.xyz));
         for (int j0 = range.x; j0 < range.y; j0 += PHOTON_LANES) {
-            PHOTON_LANE_VEC dx = PHOTON_VLOAD(0, px + j0) - p.x;
-            PHOTON_LANE_VEC dy = PHOTON_VLOAD(0, py + j0) - p.y;
-            PHOTON_LANE_VEC dz = PHOTON_VLOAD(0, pz + j0) - p.z;
+            PHOTON_LANE_VEC dx = PHOTON_VLOAD(px + j0) - p.x;
+            PHOTON_LANE_VEC dy = PHOTON_VLOAD(py + j0) - p.y;
+            PHOTON_LANE_VEC dz = PHOTON_VLOAD(pz + j0) - p.z;
             PHOTON_LANE_VEC d2 = dx * dx + dy * dy + dz * dz;
             PHOTON_LANE_IVEC ok = (d2 < bound) & (lane < range.y - j0);
-            if (!any(ok)) continue;
+            if (photon_lane_bits(ok) == 0) continue;
             // Only photons on a surface like this one count: not those of a wall meeting
             // it at a corner (colour would bleed), nor of the other side of a thin wall.
-            ok &= photon_normals_match(PHOTON_VLOAD(0, pn + j0), ng);
-            PHOTON_LANE_IVEC b = ok & lane_bit;
-            int bits = b.s0 | b.s1 | b.s2 | b.s3 | b.s4 | b.s5 | b.s6 | b.s7;
+            int bits = photon_lane_bits(ok & photon_normals_match(PHOTON_VLOAD_U(pn + j0), ng));
             if (bits == 0) continue;
-            vstore8(d2, 0, lane_d2);
-            while (bits) {   // the photons in the lanes set, in order: as a scalar scan would take them
-                int i = 31 - clz(bits & -bits);
+            *(PHOTON_LANE_VEC*)lane_d2 = d2;
+            while (bits) {   // the photons in the lanes set, in order, as a scalar scan takes them
+                int i = __builtin_ctz(bits);
                 bits &= bits - 1;
                 float d2i = lane_d2[i];
                 if (d2i >= bound) continue;   // the radius fell since the vector test
@@ -135,6 +145,7 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
                     // that each climb to the root, as nearest-first photons would).
                     d2s[n] = d2i; ids[n] = j0 + i;
                     if (++n == k_max) {
+                        d2s[n] = -1.0f;
                         for (int h = k_max / 2 - 1; h >= 0; --h) photon_heap_sift_down(d2s, ids, n, h, d2s[h], ids[h]);
                         bound = d2s[0];
                     }
