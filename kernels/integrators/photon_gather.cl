@@ -72,19 +72,24 @@ inline PHOTON_LANE_IVEC photon_normals_match(PHOTON_LANE_UVEC e, float3 ng) {
     return (c > 0.0f) & (c * c >= 0.81f * (vx * vx + vy * vy + vz * vz));
 }
 
-// Put (d2, id) at i and restore the max-heap property below it (the root is the farthest
-// kept). d2s[n] is -1 (a sentinel below every distance), so the larger child is picked
-// without a branch on l + 1 < n: the comparisons of distances are the only branches.
-inline void photon_heap_sift_down(float* d2s, int* ids, int n, int i, float d2, int id) {
+// The heap's entries: a photon's squared distance (non-negative floats order as their
+// bits) above its index, so that one 64-bit compare orders them and one move carries both.
+inline ulong photon_key(float d2, int id) { return ((ulong)as_uint(d2) << 32) | (uint)id; }
+inline float photon_key_d2(ulong key) { return as_float((uint)(key >> 32)); }
+
+// Put key at i and restore the max-heap property of the n below it (the root is the
+// farthest kept). keys[n] is 0 (a sentinel below every entry), so the larger child is
+// picked without a branch on l + 1 < n.
+inline void photon_heap_sift_down(ulong* keys, int n, int i, ulong key) {
     for (;;) {
         int l = 2 * i + 1;
         if (l >= n) break;
-        int c = l + (d2s[l + 1] > d2s[l]);
-        if (d2s[c] <= d2) break;
-        d2s[i] = d2s[c]; ids[i] = ids[c];
+        int c = l + (keys[l + 1] > keys[l]);
+        if (keys[c] <= key) break;
+        keys[i] = keys[c];
         i = c;
     }
-    d2s[i] = d2; ids[i] = id;
+    keys[i] = key;
 }
 
 // Photon estimate of reflected radiance at p toward wo_l (local frame tt, tb, ns).
@@ -101,8 +106,7 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
     float3 f = g - cf;                                  // position in the cell, [0, 1]
     float edge = 1.0f / grid.w, edge2 = edge * edge;
     float r2max = r_max * r_max;
-    float d2s[PHOTON_MAX_NEAREST + 1];   // + the sentinel of photon_heap_sift_down
-    int ids[PHOTON_MAX_NEAREST];
+    ulong keys[PHOTON_MAX_NEAREST + 1];   // + the sentinel of photon_heap_sift_down
     float lane_d2[PHOTON_LANES] __attribute__((aligned(32)));
     int n = 0;
     float bound = r2max;   // search radius^2: r_max, then the k-th nearest kept
@@ -143,15 +147,15 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
                 if (n < k_max) {
                     // Filling: kept unordered, made a heap once full (cheaper than k pushes
                     // that each climb to the root, as nearest-first photons would).
-                    d2s[n] = d2i; ids[n] = j0 + i;
+                    keys[n] = photon_key(d2i, j0 + i);
                     if (++n == k_max) {
-                        d2s[n] = -1.0f;
-                        for (int h = k_max / 2 - 1; h >= 0; --h) photon_heap_sift_down(d2s, ids, n, h, d2s[h], ids[h]);
-                        bound = d2s[0];
+                        keys[n] = 0;
+                        for (int h = k_max / 2 - 1; h >= 0; --h) photon_heap_sift_down(keys, n, h, keys[h]);
+                        bound = photon_key_d2(keys[0]);
                     }
                 } else {
-                    photon_heap_sift_down(d2s, ids, n, 0, d2i, j0 + i);   // replaces the farthest
-                    bound = d2s[0];
+                    photon_heap_sift_down(keys, n, 0, photon_key(d2i, j0 + i));   // replaces the farthest
+                    bound = photon_key_d2(keys[0]);
                 }
             }
         }
@@ -161,19 +165,19 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
     // sum/(pi r^2) would overestimate by k/(k-1) (the k-NN density bias), so that
     // photon (the heap's root) is left out of the sum. Fewer than k photons: the radius is r_max.
     int full = (n == k_max && k_max > 1);
-    float r2 = full ? d2s[0] : r2max;
+    float r2 = full ? photon_key_d2(keys[0]) : r2max;
     float3 sum = (float3)(0.0f);
     if (m->type == MAT_DIFFUSE) {
         // f_r is the constant albedo / pi (wherever wo and wi are above the surface): the
         // sum of the powers arriving from above, times f_r once.
         for (int q = full; q < n; ++q) {
-            int j = ids[q];
+            int j = (int)(uint)keys[q];
             if (dot(dir_power[2 * j].xyz, ns) > 1e-4f) sum += dir_power[2 * j + 1].xyz;
         }
         sum *= wo_l.z > 0.0f ? m->c0 * INV_PI_F : (float3)(0.0f);
     } else {
         for (int q = full; q < n; ++q) {
-            int j = ids[q];
+            int j = (int)(uint)keys[q];
             float3 wi_l = to_local(dir_power[2 * j].xyz, tt, tb, ns);
             if (wi_l.z <= 1e-4f) continue;
             sum += bsdf_eval(m, wo_l, wi_l) / wi_l.z * dir_power[2 * j + 1].xyz;   // f_r (eval includes cos)
