@@ -68,6 +68,7 @@ def cell_split(pos: np.ndarray, r_max: float, k: int) -> float:
 
 
 EMPTY = -1  # the cell index of an unused table slot
+MAX_REACH = 8  # cells per r_max at most (PHOTON_MAX_REACH in photon_gather.cl: its per-axis tables)
 
 
 def cell_hash(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray, mask: int) -> np.ndarray:
@@ -166,6 +167,8 @@ def build_grid(photons: np.ndarray, r_max: float, split: float | None = None, k:
     pos = photons["pos"].astype(np.float32)
     if split is None:
         split = CELL_SPLIT if CELL_SPLIT is not None else cell_split(pos, r_max, k)
+    if not 0 < split <= MAX_REACH:
+        raise ValueError(f"split: cells per r_max must be in (0, {MAX_REACH}], not {split}")
     cell = r_max / split
     origin = (pos.min(axis=0) - cell).astype(np.float32) if n else np.zeros(3, np.float32)
     # The same float32 arithmetic as the kernel's cell of a query point.

@@ -24,14 +24,15 @@
 #include "sampling/sobol_owen.cl"
 
 #define PHOTON_MAX_NEAREST 64
+#define PHOTON_MAX_REACH 8   // cells visited on each side of the query's (MAX_REACH in worker/photon_map.py)
 
 inline uint photon_cell_hash(int x, int y, int z, uint mask) {
     return (((uint)x * 73856093u) ^ ((uint)y * 19349663u) ^ ((uint)z * 83492791u)) & mask;
 }
 
-// The photon range [start, end) of cell c (empty when the cell holds no photon).
-inline int2 photon_cell_range(__global const int4* table, __global const int* starts, uint mask, int3 c) {
-    uint h = photon_cell_hash(c.x, c.y, c.z, mask);
+// The photon range [start, end) of cell c, whose slot photon_cell_hash is h (empty when
+// the cell holds no photon).
+inline int2 photon_cell_range(__global const int4* table, __global const int* starts, uint mask, int3 c, uint h) {
     for (;;) {   // the table is at most half full: an empty slot ends every probe sequence
         int4 e = table[h];
         if (e.w < 0) return (int2)(0, 0);
@@ -118,15 +119,29 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
     // Mirror the visiting order per axis so that of two cells equally far in the table the
     // one on p's side comes first: the k nearest fill sooner, the search radius falls sooner.
     int3 side = f >= 0.5f ? (int3)(-1) : (int3)(1);
+    // Per axis and offset t in [-reach, reach] (mirrored: the cell c0 + t side), what a cell
+    // visit needs: the squared distance from p to the cell's slab (world units), the cell
+    // coordinate and its term of the hash. A visit adds three of each.
+    int reach = 0;
+    while ((2 * reach + 1) * (2 * reach + 1) * (2 * reach + 1) < n_offsets) ++reach;
+    float3 gap2[2 * PHOTON_MAX_REACH + 1];
+    int3 cell[2 * PHOTON_MAX_REACH + 1];
+    uint3 hash[2 * PHOTON_MAX_REACH + 1];
+    for (int t = -reach; t <= reach; ++t) {
+        float3 d = convert_float3((int3)(t) * side);
+        float3 gap = d != 0.0f ? (d > 0.0f ? d - f : f - d - 1.0f) : (float3)(0.0f);   // in cell edges
+        gap2[t + reach] = gap * gap * edge2;
+        int3 c = c0 + (int3)(t) * side;
+        cell[t + reach] = c;
+        hash[t + reach] = as_uint3(c) * (uint3)(73856093u, 19349663u, 83492791u);
+    }
     for (int o = 0; o < n_offsets; ++o) {
         char4 off = offsets[o];
-        off.xyz = convert_char3(convert_int3(off.xyz) * side);
         if ((float)off.w * edge2 >= bound) break;   // this cell and all later ones are too far
-        float3 d = convert_float3(off.xyz);
-        // distance from p to the cell's box, per axis, in cell edges
-        float3 gap = d != 0.0f ? (d > 0.0f ? d - f : f - d - 1.0f) : (float3)(0.0f);
-        if (dot(gap, gap) * edge2 >= bound) continue;
-        int2 range = photon_cell_range(table, starts, mask, c0 + convert_int3(off.xyz));
+        int ix = off.x + reach, iy = off.y + reach, iz = off.z + reach;
+        if (gap2[ix].x + gap2[iy].y + gap2[iz].z >= bound) continue;   // the cell's box is beyond the radius
+        uint h = (hash[ix].x ^ hash[iy].y ^ hash[iz].z) & mask;
+        int2 range = photon_cell_range(table, starts, mask, (int3)(cell[ix].x, cell[iy].y, cell[iz].z), h);
         for (int j0 = range.x; j0 < range.y; j0 += PHOTON_LANES) {
             PHOTON_LANE_VEC dx = PHOTON_VLOAD(px + j0) - p.x;
             PHOTON_LANE_VEC dy = PHOTON_VLOAD(py + j0) - p.y;
