@@ -15,9 +15,13 @@
 // coordinates to its range. The query visits the (2 split + 1)^3 cells that can hold a
 // photon within r_max, nearest first (the host's offsets table), and skips every cell
 // whose box lies beyond the current search radius: r_max until k photons are kept, then
-// the k-th nearest's distance. It keeps the k nearest in a max-heap, so a closer photon
-// replaces the farthest in log k steps. Skipping is exact: the photons kept are the k
-// nearest within r_max of a brute-force search (docs/photon-mapping.md).
+// the k-th nearest's distance. A cell's photons are tested 8 at a time (distance and
+// normal, on vectors over the position planes); the k nearest are kept unordered until k
+// are found, then in a max-heap of 64-bit keys (distance bits, photon index), so a closer
+// photon replaces the farthest in log k steps. Skipping is exact: the photons kept are
+// the k nearest within r_max of a brute-force search (docs/photon-mapping.md).
+// PHOTON_GATHER_NO_ESTIMATE (bench/photon.py --breakdown only) leaves the estimate out:
+// what the camera path and direct light of a gather sample cost.
 #include "scene/scene_data.cl"
 #include "lights/light.cl"
 #include "camera/camera.cl"
@@ -273,8 +277,10 @@ __kernel void photon_gather(
                                       &shadow.o, &shadow.d, &shadow.tmax) &&
                 !scene_occluded(&geo, &shadow))
                 L += beta * f * ls.Le / ls.pdf;
+#ifndef PHOTON_GATHER_NO_ESTIMATE
             L += beta * photon_estimate(&m, s.p, wo_l, tt, tb, ns, ng, ph_pos, ph_stride, ph_dir_power, ph_table,
                                         ph_starts, ph_offsets, ph_n_offsets, ph_mask, ph_grid, r_max, k_max);
+#endif
             break;
         }
         BsdfSample bs;
