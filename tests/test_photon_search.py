@@ -97,12 +97,16 @@ def brute_force(ph: np.ndarray, q: np.ndarray, qn: np.ndarray, r_max: float, k: 
     return out
 
 
-@pytest.fixture(scope="module")
-def estimate_kernel():
+def build_estimate_kernel(*options: str):
     import pyopencl as cl
 
     device = default_device()
-    return device, cl.Kernel(device.program(kernels.source_from_text(KERNEL), ("-cl-mad-enable",)), "estimate_k")
+    return device, cl.Kernel(device.program(kernels.source_from_text(KERNEL), ("-cl-mad-enable", *options)), "estimate_k")
+
+
+@pytest.fixture(scope="module")
+def estimate_kernel():
+    return build_estimate_kernel()
 
 
 def gather(estimate_kernel, ph, q, qn, r_max, k, split):
@@ -119,9 +123,9 @@ def gather(estimate_kernel, ph, q, qn, r_max, k, split):
     out = np.empty((len(q), 4), np.float32)
     out_buf = cl.Buffer(device.ctx, mf.WRITE_ONLY, out.nbytes)
     kernel(
-        device.queue, (len(q),), None, buf(four(q)), buf(four(qn)), buf(grid.pos), np.int32(grid.pos.shape[1]), buf(grid.dir_power), buf(grid.table),
-        buf(grid.starts), buf(grid.offsets), np.int32(len(grid.offsets)), np.uint32(grid.mask), grid.grid_arg,
-        np.float32(r_max), np.int32(k), out_buf,
+        device.queue, (len(q),), None, buf(four(q)), buf(four(qn)), buf(grid.pos), np.int32(grid.pos.shape[1]),
+        buf(grid.dir_power), buf(grid.table), buf(grid.starts), buf(grid.offsets), np.int32(len(grid.offsets)),
+        np.uint32(grid.mask), grid.grid_arg, np.float32(r_max), np.int32(k), out_buf,
     )  # fmt: skip
     cl.enqueue_copy(device.queue, out, out_buf)
     return out[:, :3].astype(np.float64)
@@ -150,6 +154,22 @@ def test_gather_finds_the_brute_force_nearest_photons(estimate_kernel, corner_ca
         got = gather(estimate_kernel, ph, q, qn, r_max, k, split)
         assert want.max() > 0
         np.testing.assert_allclose(got, want, rtol=2e-4, atol=1e-6 * want.max())
+
+
+def test_the_generic_bsdf_sum_equals_the_diffuse_one(corner_case):
+    """Diffuse surfaces sum the photons' powers once times albedo / pi; every other material
+    evaluates its BSDF per photon. Built to take the latter on a diffuse surface, the kernel
+    must find the same brute-force estimate."""
+    ph, q, qn, reference = corner_case
+    generic = build_estimate_kernel("-DPHOTON_GATHER_GENERIC_SUM")
+    for (r_max, k), want in reference.items():
+        np.testing.assert_allclose(gather(generic, ph, q, qn, r_max, k, 2.0), want, rtol=2e-4, atol=1e-6 * want.max())
+
+
+def test_a_cell_split_beyond_the_kernels_tables_is_refused():
+    ph = corner_photons(np.random.default_rng(2), 100)
+    with pytest.raises(ValueError, match="split"):
+        build_grid(ph, 0.05, split=9.0)
 
 
 def test_search_offsets_cover_the_sphere_nearest_first():

@@ -4,15 +4,17 @@ A photon is (position, surface normal, incoming direction, power). The photons o
 pass are sorted into a uniform grid of cells of edge ``r_max / split`` (split chosen
 per map from its density, `cell_split`; docs/photon-mapping.md); the photons
 of one cell are contiguous on the device (sorted by cell, rows of cells next to each
-other; positions as planes of x, y, z and normal bits, which the gather tests 8 at a time), and a compact open-addressing hash table maps a cell's integer coordinates to
+other; positions as planes of x, y, z and normal bits, which the gather tests 8 at a
+time), and a compact open-addressing hash table maps a cell's integer coordinates to
 its photon range. Only non-empty cells are in the table, and a lookup compares the
 cell's coordinates, so a cell is never confused with another that shares its hash.
 
 The gather visits the ``(2 ceil(split) + 1)^3`` cells that can hold a photon within
-``r_max`` in a fixed order, nearest first (`search_offsets`), and skips a cell whose
-box is farther than the current k-th nearest photon: once it holds k photons, it only
-opens the few cells around the k-nearest radius, not the whole sphere of radius
-``r_max`` (which, with a dense map, holds many times k photons). The photons it finds
+``r_max`` in a fixed order, nearest first (`search_offsets`), tests a cell's photons 8
+at a time (`LANES`), and skips a cell whose box is farther than the current k-th
+nearest photon: once it holds k photons, it only opens the few cells around the
+k-nearest radius, not the whole sphere of radius ``r_max`` (which, with a dense map,
+holds many times k photons). The photons it finds
 are exactly the k nearest within ``r_max`` of the brute-force search, whatever the
 cell size.
 
@@ -53,11 +55,12 @@ CELL_SPLIT: float | None = None
 def cell_split(pos: np.ndarray, r_max: float, k: int) -> float:
     """Cells per r_max for a map: 2 where a cell of edge r_max holds k photons or more on
     average (the k nearest are much closer than r_max), 1 down to k/8, else 1/2 (cells of
-    2 r_max: a query opens about 7). Measured with bench/photon.py (k = 50): the Cornell box
-    with 1M photons emitted (112 per cell) 7.0x a path sample with 2, 8.6x with 1; with 200k
-    (22 per cell) 4.6x with 1, 6.9x with 2; the caustic example (2 per cell) 2.0x with 1/2,
-    2.7x with 1. The occupancy is estimated on at most 65536 of the photons (it can only
-    come out high: a subsample leaves cells out)."""
+    2 r_max: a query opens about 7). Measured with bench/photon.py (k = 50, the 8-lane
+    search): the Cornell box with 1M photons emitted (112 per cell) 3.5x a path sample with
+    2 (3.9x with 1.5 and 3, per query in a microbenchmark); with 200k (22 per cell) 2.4x
+    with 1, 3.1x with 1.5, 3.8x with 2; the caustic example (2 per cell) 1.9x with 1/2.
+    The occupancy is estimated on at most 65536 of the photons (it can only come out high:
+    a subsample leaves cells out)."""
     n = len(pos)
     if n == 0:
         return 1.0

@@ -28,7 +28,14 @@
 #include "sampling/sobol_owen.cl"
 
 #define PHOTON_MAX_NEAREST 64
-#define PHOTON_MAX_REACH 8   // cells visited on each side of the query's (MAX_REACH in worker/photon_map.py)
+#define PHOTON_MAX_REACH 8
+// PHOTON_GATHER_GENERIC_SUM (tests/test_photon_search.py): diffuse surfaces take the sum
+// every other material takes (f_r from bsdf_eval per photon), so that a test reaches it.
+#ifdef PHOTON_GATHER_GENERIC_SUM
+#define PHOTON_DIFFUSE_SUM 0
+#else
+#define PHOTON_DIFFUSE_SUM 1
+#endif   // cells visited on each side of the query's (MAX_REACH in worker/photon_map.py)
 
 inline uint photon_cell_hash(int x, int y, int z, uint mask) {
     return (((uint)x * 73856093u) ^ ((uint)y * 19349663u) ^ ((uint)z * 83492791u)) & mask;
@@ -186,7 +193,7 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
     int full = (n == k_max && k_max > 1);
     float r2 = full ? photon_key_d2(keys[0]) : r2max;
     float3 sum = (float3)(0.0f);
-    if (m->type == MAT_DIFFUSE) {
+    if (PHOTON_DIFFUSE_SUM && m->type == MAT_DIFFUSE) {
         // f_r is the constant albedo / pi (wherever wo and wi are above the surface): the
         // sum of the powers arriving from above, times f_r once.
         for (int q = full; q < n; ++q) {
