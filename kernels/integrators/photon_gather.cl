@@ -28,15 +28,17 @@
 #include "sampling/sobol_owen.cl"
 
 #define PHOTON_MAX_NEAREST 64
-#define PHOTON_MAX_REACH 8
+#define PHOTON_MAX_REACH 8   // cells visited on each side of the query's (MAX_REACH in worker/photon_map.py)
 // PHOTON_GATHER_GENERIC_SUM (tests/test_photon_search.py): diffuse surfaces take the sum
 // every other material takes (f_r from bsdf_eval per photon), so that a test reaches it.
 #ifdef PHOTON_GATHER_GENERIC_SUM
 #define PHOTON_DIFFUSE_SUM 0
 #else
 #define PHOTON_DIFFUSE_SUM 1
-#endif   // cells visited on each side of the query's (MAX_REACH in worker/photon_map.py)
+#endif
 
+// The table slot a cell probes first (cell_hash on the host). photon_estimate forms it
+// from per-axis terms, the same products and xors.
 inline uint photon_cell_hash(int x, int y, int z, uint mask) {
     return (((uint)x * 73856093u) ^ ((uint)y * 19349663u) ^ ((uint)z * 83492791u)) & mask;
 }
