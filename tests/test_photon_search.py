@@ -22,7 +22,7 @@ KERNEL = """
 #include "integrators/photon_gather.cl"
 
 __kernel void estimate_k(__global const float4* q_pos, __global const float4* q_n,
-                         __global const float4* pos, __global const float4* dir_power,
+                         __global const float* pos, int stride, __global const float4* dir_power,
                          __global const int4* table, __global const int* starts,
                          __global const char4* offsets, int n_offsets, uint mask, float4 grid,
                          float r_max, int k, __global float4* out) {
@@ -32,7 +32,7 @@ __kernel void estimate_k(__global const float4* q_pos, __global const float4* q_
     m.c0 = (float3)(1.0f); m.c1 = (float3)(0.0f); m.c2 = (float3)(0.0f);
     float3 n = q_n[i].xyz, tt, tb;
     onb_from_normal(n, &tt, &tb);
-    float3 L = photon_estimate(&m, q_pos[i].xyz, (float3)(0.0f, 0.0f, 1.0f), tt, tb, n, n, pos, dir_power,
+    float3 L = photon_estimate(&m, q_pos[i].xyz, (float3)(0.0f, 0.0f, 1.0f), tt, tb, n, n, pos, stride, dir_power,
                                table, starts, offsets, n_offsets, mask, grid, r_max, k);
     out[i] = (float4)(L, 0.0f);
 }
@@ -97,12 +97,16 @@ def brute_force(ph: np.ndarray, q: np.ndarray, qn: np.ndarray, r_max: float, k: 
     return out
 
 
-@pytest.fixture(scope="module")
-def estimate_kernel():
+def build_estimate_kernel(*options: str):
     import pyopencl as cl
 
     device = default_device()
-    return device, cl.Kernel(device.program(kernels.source_from_text(KERNEL), ("-cl-mad-enable",)), "estimate_k")
+    return device, cl.Kernel(device.program(kernels.source_from_text(KERNEL), ("-cl-mad-enable", *options)), "estimate_k")
+
+
+@pytest.fixture(scope="module")
+def estimate_kernel():
+    return build_estimate_kernel()
 
 
 def gather(estimate_kernel, ph, q, qn, r_max, k, split):
@@ -119,9 +123,9 @@ def gather(estimate_kernel, ph, q, qn, r_max, k, split):
     out = np.empty((len(q), 4), np.float32)
     out_buf = cl.Buffer(device.ctx, mf.WRITE_ONLY, out.nbytes)
     kernel(
-        device.queue, (len(q),), None, buf(four(q)), buf(four(qn)), buf(grid.pos), buf(grid.dir_power), buf(grid.table),
-        buf(grid.starts), buf(grid.offsets), np.int32(len(grid.offsets)), np.uint32(grid.mask), grid.grid_arg,
-        np.float32(r_max), np.int32(k), out_buf,
+        device.queue, (len(q),), None, buf(four(q)), buf(four(qn)), buf(grid.pos), np.int32(grid.pos.shape[1]),
+        buf(grid.dir_power), buf(grid.table), buf(grid.starts), buf(grid.offsets), np.int32(len(grid.offsets)),
+        np.uint32(grid.mask), grid.grid_arg, np.float32(r_max), np.int32(k), out_buf,
     )  # fmt: skip
     cl.enqueue_copy(device.queue, out, out_buf)
     return out[:, :3].astype(np.float64)
@@ -152,6 +156,22 @@ def test_gather_finds_the_brute_force_nearest_photons(estimate_kernel, corner_ca
         np.testing.assert_allclose(got, want, rtol=2e-4, atol=1e-6 * want.max())
 
 
+def test_the_generic_bsdf_sum_equals_the_diffuse_one(corner_case):
+    """Diffuse surfaces sum the photons' powers once times albedo / pi; every other material
+    evaluates its BSDF per photon. Built to take the latter on a diffuse surface, the kernel
+    must find the same brute-force estimate."""
+    ph, q, qn, reference = corner_case
+    generic = build_estimate_kernel("-DPHOTON_GATHER_GENERIC_SUM")
+    for (r_max, k), want in reference.items():
+        np.testing.assert_allclose(gather(generic, ph, q, qn, r_max, k, 2.0), want, rtol=2e-4, atol=1e-6 * want.max())
+
+
+def test_a_cell_split_beyond_the_kernels_tables_is_refused():
+    ph = corner_photons(np.random.default_rng(2), 100)
+    with pytest.raises(ValueError, match="split"):
+        build_grid(ph, 0.05, split=9.0)
+
+
 def test_search_offsets_cover_the_sphere_nearest_first():
     for reach in (1, 2, 3):
         off = search_offsets(reach).astype(int)
@@ -165,8 +185,8 @@ def test_every_photon_is_found_in_its_cell():
     rng = np.random.default_rng(1)
     ph = corner_photons(rng, 5_000)
     grid = build_grid(ph, 0.03)
-    assert sorted(map(tuple, grid.pos[:, :3].round(6))) == sorted(map(tuple, ph["pos"].astype(np.float32).round(6)))
-    cells = np.floor((grid.pos[:, :3] - grid.origin) * np.float32(grid.inv_cell)).astype(np.int32)
+    assert sorted(map(tuple, grid.positions.round(6))) == sorted(map(tuple, ph["pos"].astype(np.float32).round(6)))
+    cells = np.floor((grid.positions - grid.origin) * np.float32(grid.inv_cell)).astype(np.int32)
     used = grid.table[grid.table[:, 3] >= 0]
     assert len(used) == len(grid.starts) - 1 <= (grid.mask + 1) // 2
     for key_x, key_y, key_z, c in used:

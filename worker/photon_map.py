@@ -4,15 +4,17 @@ A photon is (position, surface normal, incoming direction, power). The photons o
 pass are sorted into a uniform grid of cells of edge ``r_max / split`` (split chosen
 per map from its density, `cell_split`; docs/photon-mapping.md); the photons
 of one cell are contiguous on the device (sorted by cell, rows of cells next to each
-other), and a compact open-addressing hash table maps a cell's integer coordinates to
+other; positions as planes of x, y, z and normal bits, which the gather tests 8 at a
+time), and a compact open-addressing hash table maps a cell's integer coordinates to
 its photon range. Only non-empty cells are in the table, and a lookup compares the
 cell's coordinates, so a cell is never confused with another that shares its hash.
 
 The gather visits the ``(2 ceil(split) + 1)^3`` cells that can hold a photon within
-``r_max`` in a fixed order, nearest first (`search_offsets`), and skips a cell whose
-box is farther than the current k-th nearest photon: once it holds k photons, it only
-opens the few cells around the k-nearest radius, not the whole sphere of radius
-``r_max`` (which, with a dense map, holds many times k photons). The photons it finds
+``r_max`` in a fixed order, nearest first (`search_offsets`), tests a cell's photons 8
+at a time (`LANES`), and skips a cell whose box is farther than the current k-th
+nearest photon: once it holds k photons, it only opens the few cells around the
+k-nearest radius, not the whole sphere of radius ``r_max`` (which, with a dense map,
+holds many times k photons). The photons it finds
 are exactly the k nearest within ``r_max`` of the brute-force search, whatever the
 cell size.
 
@@ -53,11 +55,12 @@ CELL_SPLIT: float | None = None
 def cell_split(pos: np.ndarray, r_max: float, k: int) -> float:
     """Cells per r_max for a map: 2 where a cell of edge r_max holds k photons or more on
     average (the k nearest are much closer than r_max), 1 down to k/8, else 1/2 (cells of
-    2 r_max: a query opens about 7). Measured with bench/photon.py (k = 50): the Cornell box
-    with 1M photons emitted (112 per cell) 7.0x a path sample with 2, 8.6x with 1; with 200k
-    (22 per cell) 4.6x with 1, 6.9x with 2; the caustic example (2 per cell) 2.0x with 1/2,
-    2.7x with 1. The occupancy is estimated on at most 65536 of the photons (it can only
-    come out high: a subsample leaves cells out)."""
+    2 r_max: a query opens about 7). Measured with bench/photon.py (k = 50, the 8-lane
+    search): the Cornell box with 1M photons emitted (112 per cell) 3.5x a path sample with
+    2 (3.9x with 1.5 and 3, per query in a microbenchmark); with 200k (22 per cell) 2.4x
+    with 1, 3.1x with 1.5, 3.8x with 2; the caustic example (2 per cell) 1.9x with 1/2.
+    The occupancy is estimated on at most 65536 of the photons (it can only come out high:
+    a subsample leaves cells out)."""
     n = len(pos)
     if n == 0:
         return 1.0
@@ -68,6 +71,7 @@ def cell_split(pos: np.ndarray, r_max: float, k: int) -> float:
 
 
 EMPTY = -1  # the cell index of an unused table slot
+MAX_REACH = 8  # cells per r_max at most (PHOTON_MAX_REACH in photon_gather.cl: its per-axis tables)
 
 
 def cell_hash(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray, mask: int) -> np.ndarray:
@@ -93,9 +97,14 @@ def search_offsets(reach: int) -> np.ndarray:
     return np.concatenate([d[order], bound[order, None]], axis=1).astype(np.int8)
 
 
+# Photons the gather tests at once (PHOTON_LANES in photon_gather.cl): each position plane
+# is padded by as many entries past the last photon, so a vector load stays in the buffer.
+LANES = 8
+
+
 @dataclass
 class PhotonGrid:
-    pos: np.ndarray  # (n, 4) float32, sorted by cell: position, normal (octahedral bits)
+    pos: np.ndarray  # (4, n + LANES) float32 planes, sorted by cell: x, y, z, normal (octahedral bits)
     dir_power: np.ndarray  # (n, 2, 4) float32: direction the photon came from, power (one cache line apart at most)
     table: np.ndarray  # (slots, 4) int32: cell coordinates, cell index (EMPTY: unused slot)
     starts: np.ndarray  # (cells + 1,) int32: photons of cell c are [starts[c], starts[c + 1])
@@ -105,6 +114,15 @@ class PhotonGrid:
     inv_cell: float
     r_max: float
     split: float
+
+    @property
+    def count(self) -> int:
+        return self.pos.shape[1] - LANES
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(n, 3) float32: the photon positions, in the grid's (cell) order."""
+        return self.pos[:3, : self.count].T
 
     @property
     def grid_arg(self) -> np.ndarray:
@@ -152,6 +170,8 @@ def build_grid(photons: np.ndarray, r_max: float, split: float | None = None, k:
     pos = photons["pos"].astype(np.float32)
     if split is None:
         split = CELL_SPLIT if CELL_SPLIT is not None else cell_split(pos, r_max, k)
+    if not 0 < split <= MAX_REACH:
+        raise ValueError(f"split: cells per r_max must be in (0, {MAX_REACH}], not {split}")
     cell = r_max / split
     origin = (pos.min(axis=0) - cell).astype(np.float32) if n else np.zeros(3, np.float32)
     # The same float32 arithmetic as the kernel's cell of a query point.
@@ -172,10 +192,11 @@ def build_grid(photons: np.ndarray, r_max: float, split: float | None = None, k:
         out[:, :3] = a[order]
         return out
 
-    pos4 = four(pos)
-    pos4[:, 3] = photons["normal"][order].view(np.float32)
+    planes = np.zeros((4, n + LANES), np.float32)
+    planes[:3, :n] = pos[order].T
+    planes[3, :n] = photons["normal"][order].view(np.float32)
     return PhotonGrid(
-        pos=pos4,
+        pos=planes,
         dir_power=np.stack([four(photons["dir"]), four(photons["power"])], axis=1),
         table=table,
         starts=starts,

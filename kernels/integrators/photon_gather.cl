@@ -15,23 +15,37 @@
 // coordinates to its range. The query visits the (2 split + 1)^3 cells that can hold a
 // photon within r_max, nearest first (the host's offsets table), and skips every cell
 // whose box lies beyond the current search radius: r_max until k photons are kept, then
-// the k-th nearest's distance. It keeps the k nearest in a max-heap, so a closer photon
-// replaces the farthest in log k steps. Skipping is exact: the photons kept are the k
-// nearest within r_max of a brute-force search (docs/photon-mapping.md).
+// the k-th nearest's distance. A cell's photons are tested 8 at a time (distance and
+// normal, on vectors over the position planes); the k nearest are kept unordered until k
+// are found, then in a max-heap of 64-bit keys (distance bits, photon index), so a closer
+// photon replaces the farthest in log k steps. Skipping is exact: the photons kept are
+// the k nearest within r_max of a brute-force search (docs/photon-mapping.md).
+// PHOTON_GATHER_NO_ESTIMATE (bench/photon.py --breakdown only) leaves the estimate out:
+// what the camera path and direct light of a gather sample cost.
 #include "scene/scene_data.cl"
 #include "lights/light.cl"
 #include "camera/camera.cl"
 #include "sampling/sobol_owen.cl"
 
 #define PHOTON_MAX_NEAREST 64
+#define PHOTON_MAX_REACH 8   // cells visited on each side of the query's (MAX_REACH in worker/photon_map.py)
+// PHOTON_GATHER_GENERIC_SUM (tests/test_photon_search.py): diffuse surfaces take the sum
+// every other material takes (f_r from bsdf_eval per photon), so that a test reaches it.
+#ifdef PHOTON_GATHER_GENERIC_SUM
+#define PHOTON_DIFFUSE_SUM 0
+#else
+#define PHOTON_DIFFUSE_SUM 1
+#endif
 
+// The table slot a cell probes first (cell_hash on the host). photon_estimate forms it
+// from per-axis terms, the same products and xors.
 inline uint photon_cell_hash(int x, int y, int z, uint mask) {
     return (((uint)x * 73856093u) ^ ((uint)y * 19349663u) ^ ((uint)z * 83492791u)) & mask;
 }
 
-// The photon range [start, end) of cell c (empty when the cell holds no photon).
-inline int2 photon_cell_range(__global const int4* table, __global const int* starts, uint mask, int3 c) {
-    uint h = photon_cell_hash(c.x, c.y, c.z, mask);
+// The photon range [start, end) of cell c, whose slot photon_cell_hash is h (empty when
+// the cell holds no photon).
+inline int2 photon_cell_range(__global const int4* table, __global const int* starts, uint mask, int3 c, uint h) {
     for (;;) {   // the table is at most half full: an empty slot ends every probe sequence
         int4 e = table[h];
         if (e.w < 0) return (int2)(0, 0);
@@ -40,47 +54,64 @@ inline int2 photon_cell_range(__global const int4* table, __global const int* st
     }
 }
 
-// Whether a photon's surface normal (octahedral bits) is within acos(0.9) of ng:
+// Photons tested at once: the distance and normal tests of a cell's photons run on
+// vectors of PHOTON_LANES (one AVX2 register of floats), over the position planes.
+#define PHOTON_LANES 8
+#define PHOTON_LANE_VEC float8
+#define PHOTON_LANE_IVEC int8
+#define PHOTON_LANE_UVEC uint8
+// Element by element, which the compiler makes one unaligned load: PoCL's vload8 and
+// any() are calls, not inlined (perf: 8 % of the gather).
+#define PHOTON_VLOAD(p) ((PHOTON_LANE_VEC)((p)[0], (p)[1], (p)[2], (p)[3], (p)[4], (p)[5], (p)[6], (p)[7]))
+#define PHOTON_VLOAD_U(p) ((PHOTON_LANE_UVEC)((p)[0], (p)[1], (p)[2], (p)[3], (p)[4], (p)[5], (p)[6], (p)[7]))
+
+inline int photon_lane_bits(PHOTON_LANE_IVEC ok) {
+    PHOTON_LANE_IVEC b = ok & (PHOTON_LANE_IVEC)(1, 2, 4, 8, 16, 32, 64, 128);
+    int4 h = b.lo | b.hi;
+    int2 q = h.lo | h.hi;
+    return q.x | q.y;
+}
+
+// Lanes (as -1) whose photon normal (octahedral bits e) is within acos(0.9) of ng:
 // dot(normalize(v), ng) >= 0.9 for the decoded v, without the square root and division.
-inline int photon_normal_matches(uint e, float3 ng) {
-    float2 q = (float2)((float)(e & 0xFFFFu), (float)(e >> 16)) * (2.0f / 65535.0f) - 1.0f;
-    float3 v = (float3)(q.x, q.y, 1.0f - fabs(q.x) - fabs(q.y));
-    float t = fmax(-v.z, 0.0f);
-    v.x += v.x >= 0.0f ? -t : t;
-    v.y += v.y >= 0.0f ? -t : t;
-    float c = dot(v, ng);
-    return c > 0.0f && c * c >= 0.81f * dot(v, v);
+inline PHOTON_LANE_IVEC photon_normals_match(PHOTON_LANE_UVEC e, float3 ng) {
+    PHOTON_LANE_VEC qx = convert_float8(e & 0xFFFFu) * (2.0f / 65535.0f) - 1.0f;
+    PHOTON_LANE_VEC qy = convert_float8(e >> 16) * (2.0f / 65535.0f) - 1.0f;
+    PHOTON_LANE_VEC vz = 1.0f - fabs(qx) - fabs(qy);
+    // (vector ?: rather than select() and isgreaterequal(), which PoCL leaves as calls)
+    PHOTON_LANE_VEC t = vz < 0.0f ? -vz : (PHOTON_LANE_VEC)(0.0f);   // max(-vz, 0)
+    PHOTON_LANE_VEC vx = qx + (qx >= 0.0f ? -t : t);
+    PHOTON_LANE_VEC vy = qy + (qy >= 0.0f ? -t : t);
+    PHOTON_LANE_VEC c = vx * ng.x + vy * ng.y + vz * ng.z;
+    return (c > 0.0f) & (c * c >= 0.81f * (vx * vx + vy * vy + vz * vz));
 }
 
-// Max-heap of (squared distance, photon) in d2s/ids: the root is the farthest kept.
-inline void photon_heap_push(float* d2s, int* ids, int n, float d2, int id) {
-    int i = n;
-    while (i > 0) {
-        int parent = (i - 1) >> 1;
-        if (d2s[parent] >= d2) break;
-        d2s[i] = d2s[parent]; ids[i] = ids[parent];
-        i = parent;
-    }
-    d2s[i] = d2; ids[i] = id;
-}
+// The heap's entries: a photon's squared distance (non-negative floats order as their
+// bits) above its index, so that one 64-bit compare orders them and one move carries both.
+inline ulong photon_key(float d2, int id) { return ((ulong)as_uint(d2) << 32) | (uint)id; }
+inline float photon_key_d2(ulong key) { return as_float((uint)(key >> 32)); }
 
-// Replace the root (the farthest) by a closer photon and restore the heap of n.
-inline void photon_heap_replace_root(float* d2s, int* ids, int n, float d2, int id) {
-    int i = 0;
+// Put key at i and restore the max-heap property of the n below it (the root is the
+// farthest kept). keys[n] is 0 (a sentinel below every entry), so the larger child is
+// picked without a branch on l + 1 < n.
+inline void photon_heap_sift_down(ulong* keys, int n, int i, ulong key) {
     for (;;) {
         int l = 2 * i + 1;
         if (l >= n) break;
-        int c = (l + 1 < n && d2s[l + 1] > d2s[l]) ? l + 1 : l;
-        if (d2s[c] <= d2) break;
-        d2s[i] = d2s[c]; ids[i] = ids[c];
+        int c = l + (keys[l + 1] > keys[l]);
+        if (keys[c] <= key) break;
+        keys[i] = keys[c];
         i = c;
     }
-    d2s[i] = d2; ids[i] = id;
+    keys[i] = key;
 }
 
-// Photon estimate of reflected radiance at s toward wo (both in world space).
+// Photon estimate of reflected radiance at p toward wo_l (local frame tt, tb, ns).
+// pos: the position planes x, y, z and the normal bits, `stride` floats apart (each
+// padded with PHOTON_LANES entries past the last photon, so a vector load at any photon
+// stays in the buffer).
 inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 tt, float3 tb, float3 ns, float3 ng,
-                              __global const float4* pos, __global const float4* dir_power,
+                              __global const float* pos, int stride, __global const float4* dir_power,
                               __global const int4* table, __global const int* starts, __global const char4* offsets,
                               int n_offsets, uint mask, float4 grid, float r_max, int k_max) {
     float3 g = (p - grid.xyz) * grid.w;
@@ -89,36 +120,71 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
     float3 f = g - cf;                                  // position in the cell, [0, 1]
     float edge = 1.0f / grid.w, edge2 = edge * edge;
     float r2max = r_max * r_max;
-    float d2s[PHOTON_MAX_NEAREST];
-    int ids[PHOTON_MAX_NEAREST];
+    ulong keys[PHOTON_MAX_NEAREST + 1];   // + the sentinel of photon_heap_sift_down
+    float lane_d2[PHOTON_LANES] __attribute__((aligned(32)));
     int n = 0;
     float bound = r2max;   // search radius^2: r_max, then the k-th nearest kept
+    __global const float* px = pos;
+    __global const float* py = pos + stride;
+    __global const float* pz = pos + 2 * stride;
+    __global const uint* pn = (__global const uint*)(pos + 3 * stride);
+    const PHOTON_LANE_IVEC lane = (PHOTON_LANE_IVEC)(0, 1, 2, 3, 4, 5, 6, 7);
     // Mirror the visiting order per axis so that of two cells equally far in the table the
     // one on p's side comes first: the k nearest fill sooner, the search radius falls sooner.
-    int3 side = select((int3)(1), (int3)(-1), isgreaterequal(f, (float3)(0.5f)));
+    int3 side = f >= 0.5f ? (int3)(-1) : (int3)(1);
+    // Per axis and offset t in [-reach, reach] (mirrored: the cell c0 + t side), what a cell
+    // visit needs: the squared distance from p to the cell's slab (world units), the cell
+    // coordinate and its term of the hash. A visit adds three of each.
+    int reach = 0;
+    while ((2 * reach + 1) * (2 * reach + 1) * (2 * reach + 1) < n_offsets) ++reach;
+    float3 gap2[2 * PHOTON_MAX_REACH + 1];
+    int3 cell[2 * PHOTON_MAX_REACH + 1];
+    uint3 hash[2 * PHOTON_MAX_REACH + 1];
+    for (int t = -reach; t <= reach; ++t) {
+        float3 d = convert_float3((int3)(t) * side);
+        float3 gap = d != 0.0f ? (d > 0.0f ? d - f : f - d - 1.0f) : (float3)(0.0f);   // in cell edges
+        gap2[t + reach] = gap * gap * edge2;
+        int3 c = c0 + (int3)(t) * side;
+        cell[t + reach] = c;
+        hash[t + reach] = as_uint3(c) * (uint3)(73856093u, 19349663u, 83492791u);
+    }
     for (int o = 0; o < n_offsets; ++o) {
         char4 off = offsets[o];
-        off.xyz = convert_char3(convert_int3(off.xyz) * side);
         if ((float)off.w * edge2 >= bound) break;   // this cell and all later ones are too far
-        float3 d = convert_float3(off.xyz);
-        // distance from p to the cell's box, per axis, in cell edges
-        float3 gap = select((float3)(0.0f), select(f - d - 1.0f, d - f, d > 0.0f), d != 0.0f);
-        if (dot(gap, gap) * edge2 >= bound) continue;
-        int2 range = photon_cell_range(table, starts, mask, c0 + convert_int3(off.xyz));
-        for (int j = range.x; j < range.y; ++j) {
-            float4 pj = pos[j];
-            float3 dj = pj.xyz - p;
-            float d2 = dot(dj, dj);
-            if (d2 >= bound) continue;
+        int ix = off.x + reach, iy = off.y + reach, iz = off.z + reach;
+        if (gap2[ix].x + gap2[iy].y + gap2[iz].z >= bound) continue;   // the cell's box is beyond the radius
+        uint h = (hash[ix].x ^ hash[iy].y ^ hash[iz].z) & mask;
+        int2 range = photon_cell_range(table, starts, mask, (int3)(cell[ix].x, cell[iy].y, cell[iz].z), h);
+        for (int j0 = range.x; j0 < range.y; j0 += PHOTON_LANES) {
+            PHOTON_LANE_VEC dx = PHOTON_VLOAD(px + j0) - p.x;
+            PHOTON_LANE_VEC dy = PHOTON_VLOAD(py + j0) - p.y;
+            PHOTON_LANE_VEC dz = PHOTON_VLOAD(pz + j0) - p.z;
+            PHOTON_LANE_VEC d2 = dx * dx + dy * dy + dz * dz;
+            PHOTON_LANE_IVEC ok = (d2 < bound) & (lane < range.y - j0);
+            if (photon_lane_bits(ok) == 0) continue;
             // Only photons on a surface like this one count: not those of a wall meeting
             // it at a corner (colour would bleed), nor of the other side of a thin wall.
-            if (!photon_normal_matches(as_uint(pj.w), ng)) continue;
-            if (n < k_max) {
-                photon_heap_push(d2s, ids, n, d2, j);
-                if (++n == k_max) bound = d2s[0];
-            } else {
-                photon_heap_replace_root(d2s, ids, n, d2, j);
-                bound = d2s[0];
+            int bits = photon_lane_bits(ok & photon_normals_match(PHOTON_VLOAD_U(pn + j0), ng));
+            if (bits == 0) continue;
+            *(PHOTON_LANE_VEC*)lane_d2 = d2;
+            while (bits) {   // the photons in the lanes set, in order, as a scalar scan takes them
+                int i = __builtin_ctz(bits);
+                bits &= bits - 1;
+                float d2i = lane_d2[i];
+                if (d2i >= bound) continue;   // the radius fell since the vector test
+                if (n < k_max) {
+                    // Filling: kept unordered, made a heap once full (cheaper than k pushes
+                    // that each climb to the root, as nearest-first photons would).
+                    keys[n] = photon_key(d2i, j0 + i);
+                    if (++n == k_max) {
+                        keys[n] = 0;
+                        for (int h = k_max / 2 - 1; h >= 0; --h) photon_heap_sift_down(keys, n, h, keys[h]);
+                        bound = photon_key_d2(keys[0]);
+                    }
+                } else {
+                    photon_heap_sift_down(keys, n, 0, photon_key(d2i, j0 + i));   // replaces the farthest
+                    bound = photon_key_d2(keys[0]);
+                }
             }
         }
     }
@@ -127,13 +193,23 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
     // sum/(pi r^2) would overestimate by k/(k-1) (the k-NN density bias), so that
     // photon (the heap's root) is left out of the sum. Fewer than k photons: the radius is r_max.
     int full = (n == k_max && k_max > 1);
-    float r2 = full ? d2s[0] : r2max;
+    float r2 = full ? photon_key_d2(keys[0]) : r2max;
     float3 sum = (float3)(0.0f);
-    for (int q = full; q < n; ++q) {
-        int j = ids[q];
-        float3 wi_l = to_local(dir_power[2 * j].xyz, tt, tb, ns);
-        if (wi_l.z <= 1e-4f) continue;
-        sum += bsdf_eval(m, wo_l, wi_l) / wi_l.z * dir_power[2 * j + 1].xyz;   // f_r (eval includes cos)
+    if (PHOTON_DIFFUSE_SUM && m->type == MAT_DIFFUSE) {
+        // f_r is the constant albedo / pi (wherever wo and wi are above the surface): the
+        // sum of the powers arriving from above, times f_r once.
+        for (int q = full; q < n; ++q) {
+            int j = (int)(uint)keys[q];
+            if (dot(dir_power[2 * j].xyz, ns) > 1e-4f) sum += dir_power[2 * j + 1].xyz;
+        }
+        sum *= wo_l.z > 0.0f ? m->c0 * INV_PI_F : (float3)(0.0f);
+    } else {
+        for (int q = full; q < n; ++q) {
+            int j = (int)(uint)keys[q];
+            float3 wi_l = to_local(dir_power[2 * j].xyz, tt, tb, ns);
+            if (wi_l.z <= 1e-4f) continue;
+            sum += bsdf_eval(m, wo_l, wi_l) / wi_l.z * dir_power[2 * j + 1].xyz;   // f_r (eval includes cos)
+        }
     }
     return sum * (1.0f / (PI_F * r2));
 }
@@ -143,7 +219,7 @@ __kernel void photon_gather(
     SCENE_DATA_PARAMS,
     CAMERA_TILE_PARAMS,
     uint seed, int max_depth, int use_nee,
-    __global const float4* restrict ph_pos,
+    __global const float* restrict ph_pos, int ph_stride,
     __global const float4* restrict ph_dir_power,
     __global const int4* restrict ph_table,
     __global const int* restrict ph_starts,
@@ -210,8 +286,10 @@ __kernel void photon_gather(
                                       &shadow.o, &shadow.d, &shadow.tmax) &&
                 !scene_occluded(&geo, &shadow))
                 L += beta * f * ls.Le / ls.pdf;
-            L += beta * photon_estimate(&m, s.p, wo_l, tt, tb, ns, ng, ph_pos, ph_dir_power, ph_table,
+#ifndef PHOTON_GATHER_NO_ESTIMATE
+            L += beta * photon_estimate(&m, s.p, wo_l, tt, tb, ns, ng, ph_pos, ph_stride, ph_dir_power, ph_table,
                                         ph_starts, ph_offsets, ph_n_offsets, ph_mask, ph_grid, r_max, k_max);
+#endif
             break;
         }
         BsdfSample bs;
