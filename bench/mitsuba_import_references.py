@@ -367,6 +367,10 @@ ROUGH_PLASTIC = """<scene version="3.0.0">
 </scene>
 """
 
+# The same rough plastics with Mitsuba's default distribution, beckmann: the coat's tables then are Beckmann's
+# (worker/rough_coat_transmittance.py), its specular lobe Beckmann's (kernels/bsdfs/microfacet.cl).
+ROUGH_PLASTIC_BECKMANN = ROUGH_PLASTIC.replace('<string name="distribution" value="ggx"/>', "")
+
 # Disks and PLY vertex colours: a disk with a checkerboard at Mitsuba's polar (u, v) (to_uv: 4 x 6 checks), one with a
 # bitmap (its rows along v = phi / 2 pi, twice round under to_uv), an
 # elliptic disk (a non-uniform scale) as a one-sided area light turned downward by flip_normals, and a PLY quad whose
@@ -619,6 +623,7 @@ def write_scenes() -> None:
     (FOLDER / "approximated.xml").write_text(APPROXIMATED)
     (FOLDER / "plastic.xml").write_text(PLASTIC)
     (FOLDER / "rough_plastic.xml").write_text(ROUGH_PLASTIC)
+    (FOLDER / "rough_plastic_beckmann.xml").write_text(ROUGH_PLASTIC_BECKMANN)
     (FOLDER / "disks.xml").write_text(DISKS)
     (FOLDER / "rough_glass.xml").write_text(ROUGH_GLASS)
     (FOLDER / "beckmann.xml").write_text(BECKMANN)

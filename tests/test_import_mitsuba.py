@@ -91,7 +91,8 @@ def test_filters_and_crop(tmp_path):
 
 
 def test_approximations_warn_and_name_the_element(tmp_path):
-    body = """<bsdf type="roughplastic" id="p"><rgb name="diffuse_reflectance" value="0.5"/><float name="alpha_u" value="0.3"/><float name="alpha_v" value="0.1"/></bsdf>
+    body = """<bsdf type="roughplastic" id="p"><rgb name="diffuse_reflectance" value="0.5"/><float name="alpha_u" value="0.3"/>
+<float name="alpha_v" value="0.1"/></bsdf>
 <bsdf type="bumpmap" id="n"><bsdf type="diffuse"/></bsdf>
 <bsdf type="plastic" id="t"/>
 <shape type="cube"><ref id="p"/></shape>

@@ -9,7 +9,8 @@ obj, ply, disk (disks: a checkerboard at its polar (u, v), an elliptic one-sided
 by flip_normals; and a ply quad's float vertex colours as a mesh_attribute reflectance); BSDFs
 diffuse one- and two-sided, conductor (presets, eta/k, the default mirror),
 roughconductor, roughdielectric, thindielectric (rough), dielectric (glass), roughplastic
-(rough_plastic: linear and nonlinear, three roughnesses, a tinted coat; and approximated),
+(rough_plastic: linear and nonlinear, three roughnesses, a tinted coat, GGX; rough_plastic_beckmann:
+the same with Mitsuba's default Beckmann; and approximated),
 plastic (plastic: Mitsuba's default and nonlinear, a tinted coat, a bitmap and a twosided
 checkerboard diffuse_reflectance; its reference at 4096 spp),
 roughdielectric under point, spot and directional emitters (rough_glass),
@@ -54,6 +55,7 @@ SCENES = {
     "normalmap": (128, ["the tangent frame"]),
     "plastic": (384, []),
     "rough_plastic": (256, []),
+    "rough_plastic_beckmann": (256, []),
     "disks": (512, []),
     "approximated": (256, []),
 }
