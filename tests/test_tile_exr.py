@@ -9,6 +9,7 @@ import OpenImageIO as oiio
 import pytest
 
 from service.imagefiles import image_bytes
+from service.protocol.tile_exr import read_exr_bytes
 from service.protocol.tile_result import CHANNELS, TileResult
 from service.scene.file_bytes import bytes_to_file
 from service.scene.tiles import Tile
@@ -80,3 +81,60 @@ def test_an_attribute_name_over_31_bytes_reads_back():
             inp.close()
 
     assert bytes_to_file(result.to_exr_bytes(8, 8), attribute, ".exr") == "long"
+
+
+def _fields(result: TileResult) -> tuple:
+    arrays = tuple(getattr(result, n).tobytes() for n in ("sum_wl", "sum_w", "aov_sum", "aov_count"))
+    return (result.tile, result.region, result.samples, result.seconds, result.sample_range, *arrays)
+
+
+@pytest.mark.parametrize("x0, y0, w, h, margin", [(0, 0, 16, 16, 2), (48, 16, 13, 7, 3), (5, 90, 1, 1, 0)])
+def test_the_in_memory_reader_reads_what_openimageio_reads(x0, y0, w, h, margin):
+    result = random_result(np.random.default_rng(x0 + 7 * y0), x0, y0, w, h, margin, (0, 8))
+    result.attributes = {"clfarm:worker": "w1"}
+    ours = result.to_exr_bytes(256, 128)
+    exr = read_exr_bytes(ours)
+    assert exr is not None and exr.channels == tuple(sorted(CHANNELS)) and exr.attributes["clfarm:worker"] == "w1"
+    fast, slow = TileResult.from_exr_bytes(ours), bytes_to_file(ours, TileResult._read_exr_oiio, ".exr")
+    assert _fields(fast) == _fields(slow)
+    # OpenImageIO's own file (another layout) is read by OpenImageIO, to the same result
+    theirs = image_bytes(lambda path: result.write_exr(path, 256, 128), ".exr")
+    assert _fields(TileResult.from_exr_bytes(theirs)) == _fields(slow)
+
+
+def test_the_in_memory_reader_accepts_only_files_that_openimageio_reads_alike():
+    """Damaged copies of a tile (every truncation, single-byte changes all over the header and
+    tables): the reader declines (None, then OpenImageIO decides) or reads what OpenImageIO reads."""
+    result = random_result(np.random.default_rng(11), 3, 2, 4, 3, 1, (0, 4))
+    good = result.to_exr_bytes(16, 16)
+    rng = np.random.default_rng(12)
+    header_end = len(good) - 5 * (8 + 4 * 6 * 13) - 8 * 5  # the region is 6x5 pixels of 13 channels
+    damaged = [good[:n] for n in range(0, len(good), 7)] + [good + b"\0"]
+    for at in rng.integers(0, header_end + 60, 200):
+        damaged.append(good[:at] + bytes([good[at] ^ int(rng.integers(1, 256))]) + good[at + 1 :])
+    declined = 0
+    for data in damaged:
+        exr = read_exr_bytes(data)
+        if exr is None:
+            declined += 1
+            continue
+        inp = bytes_to_file(data, lambda p: _oiio_pixels(p), ".exr")
+        assert inp is not None, "read here, refused by OpenImageIO"
+        x, y, names, px = inp
+        assert (exr.x, exr.y, sorted(exr.channels)) == (x, y, sorted(names))  # OpenImageIO puts R G B A first
+        px = px.reshape(exr.pixels.shape)
+        for i, name in enumerate(exr.channels):
+            assert exr.pixels[..., i].tobytes() == px[..., names.index(name)].tobytes(), name
+    assert declined > len(damaged) // 2  # most damage is caught here, not passed on
+
+
+def _oiio_pixels(path: str):
+    inp = oiio.ImageInput.open(path)
+    if inp is None:
+        return None
+    try:
+        s = inp.spec()
+        px = inp.read_image(0, 0, 0, s.nchannels, oiio.FLOAT)
+        return None if px is None else (s.x, s.y, list(s.channelnames), np.asarray(px, np.float32))
+    finally:
+        inp.close()

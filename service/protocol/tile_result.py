@@ -24,7 +24,9 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -33,7 +35,7 @@ from ..imagefiles import image_bytes, write_image, write_images
 from ..imaging.light_image import LightImage, light_pixels, light_spec, read_light_subimage
 from ..scene.file_bytes import bytes_to_file
 from ..scene.tiles import Tile
-from .tile_exr import exr_bytes
+from .tile_exr import ExrTile, exr_bytes, read_exr_bytes
 
 COLOR = ("R", "G", "B", "A")
 AOV_CHANNELS = ("Z", "N.X", "N.Y", "N.Z", "albedo.R", "albedo.G", "albedo.B")
@@ -112,7 +114,25 @@ class TileResult:
         return image_bytes(lambda path: self.write_exr(path, full_width, full_height), ".exr")
 
     @classmethod
-    def read_exr(cls, path: str | os.PathLike) -> TileResult:
+    def read_exr(cls, path: str | os.PathLike, data: bytes | None = None) -> TileResult:
+        """The tile result in the EXR file at ``path`` (``data``: its bytes, when in memory already),
+        checked (ValueError naming the channel or attribute). A file in the layout `to_exr_bytes`
+        writes is read by `tile_exr.read_exr_bytes`, any other by OpenImageIO."""
+        fast = read_exr_bytes(Path(path).read_bytes() if data is None else data)
+        return cls._from_exr_tile(fast) if fast is not None else cls._read_exr_oiio(path)
+
+    @classmethod
+    def from_exr_bytes(cls, data: bytes) -> TileResult:
+        fast = read_exr_bytes(data)
+        return cls._from_exr_tile(fast) if fast is not None else bytes_to_file(data, cls._read_exr_oiio, ".exr")
+
+    @classmethod
+    def _from_exr_tile(cls, exr: ExrTile) -> TileResult:
+        h, w, _ = exr.pixels.shape
+        return cls._from_pixels(list(exr.channels), exr.pixels, exr.x, exr.y, w, h, exr.attributes.get, None)
+
+    @classmethod
+    def _read_exr_oiio(cls, path: str | os.PathLike) -> TileResult:
         import OpenImageIO as oiio
 
         inp = oiio.ImageInput.open(str(path))
@@ -128,40 +148,53 @@ class TileResult:
             if px is None:
                 raise ValueError(f"cannot read tile EXR pixels: {inp.geterror()}")
             px = np.asarray(px, np.float32).reshape(spec.height, spec.width, len(names))
-            window = str(spec.getattribute("clfarm:tile_window") or "")
-            try:
-                tx0, ty0, tx1, ty1 = (int(v) for v in window.split())
-            except ValueError:
-                raise ValueError("tile EXR lacks a valid clfarm:tile_window attribute") from None
-            index = int(spec.getattribute("clfarm:tile") or 0)
-            region = Tile(index, spec.x, spec.y, spec.x + spec.width, spec.y + spec.height)
-            tile = Tile(index, tx0, ty0, tx1, ty1)
-            if not (region.x0 <= tx0 < tx1 <= region.x1 and region.y0 <= ty0 < ty1 <= region.y1):
-                raise ValueError("tile window lies outside the tile EXR's data window")
-            ch = {c: names.index(c) for c in CHANNELS}
-            oy, ox = ty0 - region.y0, tx0 - region.x0
-            inner = px[oy : oy + tile.height, ox : ox + tile.width]
-            for c in CHANNELS:
-                bad = np.argwhere(~np.isfinite(px[..., ch[c]]))
-                if len(bad):
-                    y, x = (int(v) for v in bad[0])
-                    raise ValueError(f"channel {c}: non-finite value at pixel ({region.x0 + x}, {region.y0 + y}) ({len(bad)} such pixels)")
-            result = cls(
-                tile=tile,
-                region=region,
-                sum_wl=np.ascontiguousarray(px[..., [ch[c] for c in COLOR]]),
-                sum_w=np.ascontiguousarray(px[..., ch["W"]]),
-                aov_sum=np.ascontiguousarray(inner[..., [ch[c] for c in AOV_CHANNELS]]),
-                aov_count=np.ascontiguousarray(inner[..., ch["count"]]),
-                samples=_attribute(spec, "clfarm:samples", int),
-                seconds=_attribute(spec, "clfarm:seconds", float),
-                sample_range=_sample_range(spec),
-                light=read_light_subimage(inp),
-            )
-            result.check()
-            return result
+            return cls._from_pixels(names, px, spec.x, spec.y, spec.width, spec.height, spec.getattribute, read_light_subimage(inp))
         finally:
             inp.close()
+
+    @classmethod
+    def _from_pixels(
+        cls, names: list[str], px: np.ndarray, x: int, y: int, width: int, height: int, attribute: Callable[[str], Any], light
+    ) -> TileResult:
+        """The checked result of a tile EXR's pixels (channels ``names``) over the data window at (x, y)."""
+        missing = [c for c in CHANNELS if c not in names]
+        if missing:
+            raise ValueError(f"tile EXR lacks channels {missing}")
+        window = str(attribute("clfarm:tile_window") or "")
+        try:
+            tx0, ty0, tx1, ty1 = (int(v) for v in window.split())
+        except ValueError:
+            raise ValueError("tile EXR lacks a valid clfarm:tile_window attribute") from None
+        try:
+            index = int(attribute("clfarm:tile") or 0)
+        except (TypeError, ValueError):
+            raise ValueError("clfarm:tile: must be a tile index") from None
+        region = Tile(index, x, y, x + width, y + height)
+        tile = Tile(index, tx0, ty0, tx1, ty1)
+        if not (region.x0 <= tx0 < tx1 <= region.x1 and region.y0 <= ty0 < ty1 <= region.y1):
+            raise ValueError("tile window lies outside the tile EXR's data window")
+        ch = {c: names.index(c) for c in CHANNELS}
+        oy, ox = ty0 - region.y0, tx0 - region.x0
+        inner = px[oy : oy + tile.height, ox : ox + tile.width]
+        for c in CHANNELS:
+            bad = np.argwhere(~np.isfinite(px[..., ch[c]]))
+            if len(bad):
+                by, bx = (int(v) for v in bad[0])
+                raise ValueError(f"channel {c}: non-finite value at pixel ({region.x0 + bx}, {region.y0 + by}) ({len(bad)} such pixels)")
+        result = cls(
+            tile=tile,
+            region=region,
+            sum_wl=np.ascontiguousarray(px[..., [ch[c] for c in COLOR]]),
+            sum_w=np.ascontiguousarray(px[..., ch["W"]]),
+            aov_sum=np.ascontiguousarray(inner[..., [ch[c] for c in AOV_CHANNELS]]),
+            aov_count=np.ascontiguousarray(inner[..., ch["count"]]),
+            samples=_attribute(attribute, "clfarm:samples", int),
+            seconds=_attribute(attribute, "clfarm:seconds", float),
+            sample_range=_sample_range(attribute),
+            light=light,
+        )
+        result.check()
+        return result
 
     def check(self) -> None:
         """ValueError naming the field unless every value is finite and the counts and seconds are >= 0."""
@@ -175,14 +208,10 @@ class TileResult:
         if (self.aov_count < 0).any():
             raise ValueError("count: sample counts must be >= 0")
 
-    @classmethod
-    def from_exr_bytes(cls, data: bytes) -> TileResult:
-        return bytes_to_file(data, cls.read_exr, ".exr")
 
-
-def _sample_range(spec) -> tuple[int, int] | None:
+def _sample_range(attribute: Callable[[str], Any]) -> tuple[int, int] | None:
     """``clfarm:sample_range`` as (first, end), None when absent, or ValueError naming it."""
-    raw = spec.getattribute("clfarm:sample_range")
+    raw = attribute("clfarm:sample_range")
     if raw is None or raw == "":
         return None
     try:
@@ -194,9 +223,9 @@ def _sample_range(spec) -> tuple[int, int] | None:
     return first, end
 
 
-def _attribute(spec, name: str, kind: type) -> Any:
+def _attribute(attribute: Callable[[str], Any], name: str, kind: type) -> Any:
     """A numeric ``clfarm:*`` attribute (0 when absent), or ValueError naming it."""
-    raw = spec.getattribute(name)
+    raw = attribute(name)
     if raw is None or raw == "":
         return kind(0)
     try:

@@ -125,7 +125,7 @@ def _store_tile(farm: Farm, job_id: str, tile: int, fence: str, worker: str, dat
 
     def vet(path) -> TileResult:
         try:
-            result = TileResult.read_exr(path)
+            result = TileResult.read_exr(path, data)
         except (ValueError, OSError) as e:
             raise ApiError(422, f"body: not a tile result EXR: {e}") from None
         if result.tile != expected or result.region != splat_region(expected, scene.film):
