@@ -119,6 +119,19 @@ class Settings(BaseSettings):
         "jobs that require tags go only to workers with every one of them",
     )
     scene_cache_size: int = Field(default=4, ge=1, description="scenes (with BVHs) a worker keeps resident")
+    upload_batch_tiles: int = Field(
+        default=8,
+        ge=1,
+        le=256,
+        description="a worker uploads up to this many finished tiles of a job in one request (1: each on its own); "
+        "each HTTP request costs the API and the worker ~6 ms of CPU, more than a small tile's own handling",
+    )
+    upload_batch_seconds: float = Field(
+        default=0.5,
+        ge=0,
+        le=60,
+        description="a finished tile waits at most this long for others to share its upload request (then it goes with the next upload)",
+    )
     share_prepared: bool = Field(
         default=True,
         description="workers store the BVHs they build with the API and fetch the ones other workers built "

@@ -12,7 +12,7 @@ ones that misbehave as the environment says:
   long to finish before that would: it stops as a real one does at its next pass;
 * ``FAULTY_TILE_SLEEP``: seconds every tile sleeps before its real render (a floor
   on how long a tile takes, whatever the machine's speed);
-* ``FAULTY_UPLOAD_SLEEP``: seconds every tile upload waits after the API answered,
+* ``FAULTY_UPLOAD_SLEEP``: seconds every tile upload (or batch of tiles) waits after the API answered,
   before the worker hears it (the window in which a renew meets a finished task);
 * ``FAULTY_PHOTONS``: photon tasks (pass * photon_tasks + chunk) that raise;
 * ``FAULTY_PHOTON_SLEEP``: seconds every photon task sleeps before tracing.
@@ -37,6 +37,7 @@ _block = os.environ.get("FAULTY_BLOCK_TILES", "")
 _tile_sleep = float(os.environ.get("FAULTY_TILE_SLEEP", "0"))
 _upload_sleep = float(os.environ.get("FAULTY_UPLOAD_SLEEP", "0"))
 _real_upload = api_client.ApiClient.upload_tile
+_real_upload_batch = api_client.ApiClient.upload_tiles
 log = logging.getLogger("clfarm.worker")
 
 
@@ -69,6 +70,12 @@ def _slow_upload(self, *args, **kwargs):
     return outcome
 
 
+def _slow_upload_batch(self, *args, **kwargs):
+    outcome = _real_upload_batch(self, *args, **kwargs)
+    time.sleep(_upload_sleep)
+    return outcome
+
+
 def _faulty_trace(self, pass_index, chunk):
     task = pass_index * self.scene.integrator.photon_tasks + chunk
     if _photon_sleep:
@@ -84,6 +91,7 @@ render.SceneRenderer.render_tile = _faulty
 render.SceneRenderer.trace_photons = _faulty_trace
 if _upload_sleep:
     api_client.ApiClient.upload_tile = _slow_upload
+    api_client.ApiClient.upload_tiles = _slow_upload_batch
 
 if __name__ == "__main__":
     from worker.loop import run

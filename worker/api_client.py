@@ -136,6 +136,24 @@ class ApiClient:
         )
         return resp.json()
 
+    def upload_tiles(self, job_id: str, worker: str, tiles: list[tuple[int, str, bytes]], keep_trying: Callable[[], bool]) -> list[dict]:
+        """Several tile EXRs ((task, fence, bytes)) of one job in one request: each tile's outcome,
+        in order ({"status": ok|frame|finalize|duplicate}, or {"status": "refused", "error": HTTP status, "detail"})."""
+        resp = self._call(
+            "PUT",
+            f"/v1/jobs/{job_id}/tile-batch",
+            keep_trying,
+            params={
+                "worker": worker,
+                "tiles": ",".join(str(t) for t, _, _ in tiles),
+                "fences": ",".join(f for _, f, _ in tiles),
+                "sizes": ",".join(str(len(exr)) for _, _, exr in tiles),
+            },
+            content=b"".join(exr for _, _, exr in tiles),
+            headers={"content-type": "application/octet-stream"},
+        )
+        return resp.json()["results"]
+
     def prepared(self, key: str, keep_trying: Callable[[], bool]) -> bytes | None:
         """A prepared BVH's bytes (untrusted: worker/bvh/prepared.py checks them), or None when the API has none."""
         try:

@@ -17,8 +17,15 @@ job's scene.
   from a cache keyed by geometry content, so a camera-only or material-only
   animation builds one BVH per worker (``bvh_builds`` in the heartbeat and
   the job).
-* Uploads a finished tile from a background thread while the next one
-  renders (one upload in flight), so the device does not wait on HTTP.
+* Uploads finished tiles from a background thread while the next one
+  renders (one upload in flight), so the device does not wait on HTTP; up
+  to ``upload_batch_tiles`` finished tiles of a job go in one request (a
+  tile waits at most ``upload_batch_seconds`` for others), since each HTTP
+  request costs more CPU than a small tile's handling. Each tile of a batch
+  keeps its own lease until its upload is answered, and is answered on its
+  own (a stale fence refuses that tile only); a worker killed with tiles
+  waiting loses only their render time: their leases lapse and they are
+  rendered again.
 * Redis or the API being down never loses the tile in hand: every call backs
   off and retries, and the lease keeps being renewed where possible; if it
   lapses meanwhile, the fence makes the late upload harmless. A claim names
@@ -109,6 +116,17 @@ class _Ring(logging.Handler):
 
 
 @dataclass
+class _Rendered:
+    """A rendered task waiting for its upload."""
+
+    cur: _InFlight
+    send: Callable  # the task's own upload: send(keep_trying) -> the API's outcome
+    seconds: float
+    exr: Callable[[], bytes] | None  # a tile's EXR, for a batch upload (None: a photon task, uploaded alone)
+    at: float = field(default_factory=time.monotonic)
+
+
+@dataclass
 class _InFlight:
     task: Task
     cancelled: threading.Event = field(default_factory=threading.Event)
@@ -168,8 +186,8 @@ class Worker:
         self.geometry: GeometryCache = GeometryCache(2)  # sequences' BVHs by geometry content
         self.stopping = threading.Event()
         self.current: _InFlight | None = None  # being rendered
-        self.waiting: _InFlight | None = None  # rendered, waiting for the previous upload to finish
-        self.uploading: _InFlight | None = None  # rendered, being uploaded
+        self.pending: list[_Rendered] = []  # rendered, waiting to be uploaded (a batch being gathered)
+        self.uploading: list[_InFlight] = []  # rendered, being uploaded
         self._upload_thread: threading.Thread | None = None
         self.device: Device | None = None
         self.interval = min(1.0, s.lease_seconds / 4)
@@ -213,6 +231,7 @@ class Worker:
                     self._drained()
                     break
                 if task is None:
+                    self.flush_uploads()  # nothing more to batch them with for now
                     if doorbell is not None:
                         self._redis(functools.partial(self.queue.wait_for_work, doorbell, idle_wait))
                     continue
@@ -256,7 +275,8 @@ class Worker:
 
     def _held(self) -> list[Task]:
         """The tasks in hand besides the one rendering: their lapsed leases are renewed by a claim, not taken over."""
-        return [cur.task for cur in (self.current, self.waiting, self.uploading) if cur is not None and not cur.uploaded.is_set()]
+        held = [self.current, *(r.cur for r in self.pending), *self.uploading]
+        return [cur.task for cur in held if cur is not None and not cur.uploaded.is_set()]
 
     def _claim(self) -> tuple[Task | None, str | None, str | None]:
         try:
@@ -307,11 +327,10 @@ class Worker:
                 self._follow_mark(current)
                 if current is not None and not current.timed_out.is_set():
                     self._renew(current)
-                # Every task this worker holds keeps its lease: one rendering, one waiting
-                # for the upload ahead of it (which may take long while the API is down), one uploading.
-                for held in (self.waiting, self.uploading):
-                    if held is not None:
-                        self._renew(held)
+                # Every task this worker holds keeps its lease: one rendering, those waiting
+                # for their upload (which may take long while the API is down), those uploading.
+                for held in [*(r.cur for r in self.pending), *self.uploading]:
+                    self._renew(held)
             except (redis.RedisError, OSError) as e:
                 log.debug("lease thread: Redis unreachable (%s)", e)
             time.sleep(self.interval)
@@ -466,6 +485,8 @@ class Worker:
         return photons
 
     def _run_task(self, task: Task) -> None:
+        if self.pending and self.pending[0].cur.task.job != task.job:
+            self.flush_uploads()  # a batch is one job's
         with self.task_log.task(_log_key(task)):
             self._run_task_logged(task)
 
@@ -486,7 +507,7 @@ class Worker:
         mine = True
         try:
             try:
-                send, seconds = self._render_apart(cur, keep_trying, should_stop, on_pass)
+                send, seconds, exr = self._render_apart(cur, keep_trying, should_stop, on_pass)
             finally:
                 self.current = None
                 mine = cur.settle()
@@ -510,14 +531,25 @@ class Worker:
             return
         # Encode and upload in the background while the next task renders (one upload
         # at a time): the device does not idle for the HTTP round trip. The lease
-        # thread keeps renewing the uploading task.
-        self.waiting = cur
-        try:
-            self.wait_upload()
-        finally:
-            self.waiting = None
-        self.uploading = cur
-        self._upload_thread = threading.Thread(target=self._upload, args=(cur, send, seconds), name="upload", daemon=True)
+        # thread keeps renewing the tasks waiting and uploading.
+        self.pending.append(_Rendered(cur, send, seconds, exr))
+        first = self.pending[0]
+        if (
+            exr is None
+            or len(self.pending) >= self.settings.upload_batch_tiles
+            or time.monotonic() - first.at >= self.settings.upload_batch_seconds
+        ):
+            self.flush_uploads()
+
+    def flush_uploads(self) -> None:
+        """Start the upload of the tasks waiting (after the upload in flight ends), in one request where they are tiles."""
+        if not self.pending:
+            return
+        self._join_upload()  # the waiting tasks keep their leases meanwhile
+        batch = list(self.pending)
+        self.uploading = [r.cur for r in batch]
+        self.pending = []
+        self._upload_thread = threading.Thread(target=self._upload_batch, args=(batch,), name="upload", daemon=True)
         self._upload_thread.start()
 
     def _render_apart(self, cur: _InFlight, keep_trying, should_stop, on_pass):
@@ -602,11 +634,13 @@ class Worker:
         # A sequence's task n is tile n % len(grid) of its frame (a still's n is below len(grid)).
         result = renderer.render_tile(grid[task.tile % len(grid)], should_stop=should_stop, on_pass=on_pass, samples=samples)
 
-        def send(keep_trying):
-            exr = result.to_exr_bytes(film.width, film.height)
-            return self.api.upload_tile(task.job, task.tile, task.fence, self.id, exr, keep_trying=keep_trying)
+        def exr() -> bytes:
+            return result.to_exr_bytes(film.width, film.height)
 
-        return send, result.seconds
+        def send(keep_trying):
+            return self.api.upload_tile(task.job, task.tile, task.fence, self.id, exr(), keep_trying=keep_trying)
+
+        return send, result.seconds, exr
 
     def _trace_photons(self, renderer, task: Task, should_stop):
         from .photon_map import photons_to_bytes
@@ -623,24 +657,59 @@ class Worker:
             npy = photons_to_bytes(photons)
             return self.api.upload_photons(task.job, pass_index, chunk, task.fence, self.id, npy, seconds, keep_trying)
 
-        return send, seconds
+        return send, seconds, None
 
     def wait_upload(self) -> None:
+        """Upload what waits, and wait for the uploads to end."""
+        self.flush_uploads()
+        self._join_upload()
+
+    def _join_upload(self) -> None:
         if self._upload_thread is not None:
             self._upload_thread.join()
             self._upload_thread = None
 
-    def _upload(self, cur: _InFlight, send, seconds: float) -> None:
-        with self.task_log.task(_log_key(cur.task)):
-            self._upload_logged(cur, send, seconds)
-        self.task_log.pop(_log_key(cur.task))  # ended (a failure took its lines already)
+    def _upload_batch(self, batch: list[_Rendered]) -> None:
+        try:
+            if len(batch) == 1 or any(r.exr is None for r in batch):
+                for r in batch:
+                    with self.task_log.task(_log_key(r.cur.task)):
+                        self._upload_logged(r.cur, functools.partial(r.send, _worth_it([r.cur])), r.seconds)
+            else:
+                self._upload_tiles(batch)
+        finally:
+            for r in batch:
+                self.task_log.pop(_log_key(r.cur.task))  # ended (a failure took its lines already)
+            self.uploading = []
 
-    def _upload_logged(self, cur: _InFlight, send, seconds: float) -> None:
+    def _upload_tiles(self, batch: list[_Rendered]) -> None:
+        """A batch of one job's tiles in one request, each tile's outcome handled as its own upload's."""
+        first = batch[0].cur.task
+        try:
+            exrs = [r.exr() for r in batch if r.exr is not None]
+            outcomes = self.api.upload_tiles(
+                first.job,
+                self.id,
+                [(r.cur.task.tile, r.cur.task.fence, exr) for r, exr in zip(batch, exrs, strict=True)],
+                _worth_it([r.cur for r in batch]),
+            )
+            if len(outcomes) != len(batch):
+                raise RuntimeError(f"the API answered {len(outcomes)} outcomes for a batch of {len(batch)} tiles")
+        except Exception as e:  # the whole request: each tile as if its own upload had met it
+            for r in batch:
+                with self.task_log.task(_log_key(r.cur.task)):
+                    self._upload_logged(r.cur, _raiser(e), r.seconds)
+            return
+        for r, outcome in zip(batch, outcomes, strict=True):
+            with self.task_log.task(_log_key(r.cur.task)):
+                self._upload_logged(r.cur, lambda o=outcome: _outcome(o), r.seconds)
+
+    def _upload_logged(self, cur: _InFlight, send: Callable[[], dict], seconds: float) -> None:
         task = cur.task
         try:
             # Once rendered, keep trying through an API outage even while stopping:
             # only a lost lease or a cancelled job makes the result worthless.
-            outcome = send(lambda: not (cur.lost.is_set() or cur.cancelled.is_set()))
+            outcome = send()
             cur.uploaded.set()
             self.tiles_done += 1
             if task.kind == "tile":
@@ -657,8 +726,6 @@ class Worker:
                 self._fail(cur, e)
         except Exception as e:
             self._fail(cur, e)
-        finally:
-            self.uploading = None
 
     def _give_back(self, cur: _InFlight) -> None:
         if cur.lost.is_set():
@@ -698,6 +765,25 @@ class Worker:
             log.info("job %s %s: failure recorded (%s)", task.job, task.name, status)
         except (redis.RedisError, GaveUp) as e2:
             log.error("could not record the failure of %s (%s); its lease will hand it on", task.name, e2)
+
+
+def _worth_it(curs: list[_InFlight]) -> Callable[[], bool]:
+    """keep_trying of an upload: while one of its tasks is neither lost nor cancelled (not stopping: they are rendered)."""
+    return lambda: any(not (c.lost.is_set() or c.cancelled.is_set()) for c in curs)
+
+
+def _outcome(answer: dict) -> dict:
+    """A batch's answer for one tile, as its own upload would have returned it (or raised)."""
+    if answer.get("status") == "refused":
+        raise ApiRefused(int(answer.get("error") or 422), str(answer.get("detail")))
+    return answer
+
+
+def _raiser(e: Exception) -> Callable[[], dict]:
+    def send() -> dict:
+        raise e
+
+    return send
 
 
 def _log_key(task: Task) -> tuple[str, str, int, str]:

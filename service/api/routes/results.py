@@ -8,6 +8,15 @@ pixel, weight and ``clfarm:seconds`` is finite (422 naming the channel or attrib
 writes it atomically under the task's name, and then marks the tile done and
 XACKs it in one script. The upload that completes the last tile triggers the
 job's single finalize.
+
+``PUT /v1/jobs/{id}/tile-batch?worker=W&tiles=3,4&fences=F3,F4&sizes=N3,N4``
+uploads several tiles in one request (the body: their EXRs one after the
+other, ``sizes`` bytes each): each tile is checked and stored exactly as its
+own upload would be, and answered on its own (``results``, in order: the
+status its upload would have answered, or the HTTP error it would have had).
+One tile refused (a stale fence, a bad EXR) refuses only that tile. An HTTP
+request costs the API about 4 ms of CPU whatever it carries, more than a small
+tile's checks and store (docs/farm-overhead.md).
 """
 
 from __future__ import annotations
@@ -30,7 +39,8 @@ from .jobs import JobPath, _job_or_404
 router = APIRouter(prefix="/v1/jobs", tags=["results"])
 
 TilePath = Path(..., ge=0, description="tile index (row-major over the film window)")
-EXR = {"content": {"image/x-exr": {"schema": {"type": "string", "format": "binary"}}}}
+BINARY = {"type": "string", "format": "binary"}
+EXR = {"content": {"image/x-exr": {"schema": BINARY}}}
 
 
 class UploadOutcome(BaseModel):
@@ -40,6 +50,21 @@ class UploadOutcome(BaseModel):
     )
     done: int = Field(description="tasks of this kind done in the job (0 for a duplicate)")
     total: int = Field(description="tasks of this kind in the job (0 for a duplicate)")
+
+
+class BatchTileOutcome(BaseModel):
+    tile: int = Field(description="the tile task")
+    status: str = Field(description="as a single upload's (ok, frame, finalize, duplicate), or refused")
+    done: int = Field(default=0, description="tasks of this kind done in the job (0 unless stored)")
+    total: int = Field(default=0, description="tasks of this kind in the job (0 unless stored)")
+    error: int | None = Field(
+        default=None, description="refused: the HTTP status a single upload of the tile would have had (404, 409, 410, 422)"
+    )
+    detail: str | None = Field(default=None, description="refused: why")
+
+
+class BatchUploadOutcome(BaseModel):
+    results: list[BatchTileOutcome] = Field(description="one per uploaded tile, in the order of `tiles`")
 
 
 @router.get(
@@ -112,6 +137,71 @@ async def put_tile(
     from starlette.concurrency import run_in_threadpool
 
     return await run_in_threadpool(_store_tile, farm, job_id, tile, fence, worker, body)
+
+
+def _int_list(name: str, raw: str) -> list[int]:
+    try:
+        values = [int(v) for v in raw.split(",")]
+    except ValueError:
+        raise ApiError(422, f"{name}: a comma-separated list of integers, not {raw[:80]!r}") from None
+    if any(v < 0 for v in values):
+        raise ApiError(422, f"{name}: must be >= 0")
+    return values
+
+
+@router.put(
+    "/{job_id}/tile-batch",
+    response_model=BatchUploadOutcome,
+    dependencies=[Depends(require_worker)],
+    openapi_extra={"requestBody": {"required": True, "content": {"application/octet-stream": {"schema": BINARY}}}},
+    responses=error_responses(401, 413, 422, 503),
+)
+async def put_tile_batch(
+    request: Request,
+    job_id: str = JobPath,
+    tiles: str = Query(..., min_length=1, max_length=20000, description="the tile tasks, comma-separated"),
+    fences: str = Query(
+        ..., min_length=1, max_length=20000, description="each tile's fence token, comma-separated, in the order of `tiles`"
+    ),
+    sizes: str = Query(
+        ...,
+        min_length=1,
+        max_length=20000,
+        description="each tile's EXR size in bytes, comma-separated: the body is the EXRs one after the other",
+    ),
+    worker: str = Query(..., min_length=1, max_length=200, description="the uploading worker's id"),
+    farm: Farm = Depends(get_farm),
+) -> BatchUploadOutcome:
+    import re
+
+    from ..uploads import FENCE_PATTERN
+
+    tile_list, size_list, fence_list = _int_list("tiles", tiles), _int_list("sizes", sizes), fences.split(",")
+    if not len(tile_list) == len(fence_list) == len(size_list):
+        raise ApiError(422, f"tiles, fences, sizes: {len(tile_list)}, {len(fence_list)} and {len(size_list)} entries; one each per tile")
+    if len(set(tile_list)) != len(tile_list):
+        raise ApiError(422, "tiles: a tile appears twice")
+    bad = next((f for f in fence_list if not re.fullmatch(FENCE_PATTERN, f)), None)
+    if bad is not None:
+        raise ApiError(422, f"fences: {bad[:40]!r} is not a fence token (16 hex digits)")
+    body = await read_body(request, farm.settings.max_upload_bytes, "tile batch", " (max_upload_bytes)")
+    if sum(size_list) != len(body):
+        raise ApiError(422, f"sizes: they add up to {sum(size_list)} bytes, the body has {len(body)}")
+    from starlette.concurrency import run_in_threadpool
+
+    return await run_in_threadpool(_store_batch, farm, job_id, worker, list(zip(tile_list, fence_list, size_list, strict=True)), body)
+
+
+def _store_batch(farm: Farm, job_id: str, worker: str, entries: list[tuple[int, str, int]], body: bytes) -> BatchUploadOutcome:
+    results, at = [], 0
+    for tile, fence, size in entries:
+        data, at = body[at : at + size], at + size
+        try:
+            out = _store_tile(farm, job_id, tile, fence, worker, data)
+            results.append(BatchTileOutcome(tile=tile, status=out.status, done=out.done, total=out.total))
+        except ApiError as e:
+            results.append(BatchTileOutcome(tile=tile, status="refused", error=e.status, detail=e.detail))
+    return BatchUploadOutcome(results=results)
 
 
 def _store_tile(farm: Farm, job_id: str, tile: int, fence: str, worker: str, data: bytes) -> UploadOutcome:

@@ -1,0 +1,111 @@
+"""Batched tile uploads (``PUT /v1/jobs/{id}/tile-batch``, worker/loop.py's batches): each tile
+of a batch is checked, stored and answered on its own, and a worker killed with -9 while it
+holds rendered tiles waiting for their batch loses none of them and doubles none.
+Real redis-server, real API over HTTP, real worker processes and kernels."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import httpx
+import numpy as np
+import pytest
+from farm_fixtures import api_farm, assert_same_image, render_in_process, slow_spp, start_farm, tiny_scene  # noqa: F401
+
+from service.protocol.queue import Queue, connect
+from service.protocol.tile_result import TileResult
+from service.scene import tile_grid, validate_scene
+from service.scene.tiles import splat_region
+from worker.api_client import ApiClient
+
+
+def _tile_exr(scene, task) -> bytes:
+    """A valid result EXR of the task's tile (flat values: what is checked here is the handling)."""
+    film = scene.film
+    tile = tile_grid(film)[task.tile]
+    region = splat_region(tile, film)
+    rh, rw = region.height, region.width
+    result = TileResult(
+        tile, region, np.full((rh, rw, 4), 0.5, np.float32), np.ones((rh, rw), np.float32),
+        np.zeros((tile.height, tile.width, 7), np.float32), np.full((tile.height, tile.width), 2, np.float32),
+        samples=tile.pixels * 2, seconds=0.01,
+    )  # fmt: skip
+    result.sample_range = task.samples or (0, 2)
+    return result.to_exr_bytes(film.width, film.height)
+
+
+def test_each_tile_of_a_batch_is_answered_on_its_own(api_farm, tmp_path):  # noqa: F811
+    raw = tiny_scene(width=32, height=32, tile=16, spp=2, name="batch")
+    scene = validate_scene(raw)
+    job = api_farm.client.submit(raw, no_cache=True)["id"]
+    queue = Queue(connect(api_farm.redis_url))
+    queue.heartbeat("bw", {"host": "test"})
+    tasks = []
+    while len(tasks) < 4:
+        task, _, _ = queue.claim_for("bw", held=tasks)
+        assert task is not None
+        if task.job == job:
+            tasks.append(task)
+    a, b, c, d = tasks
+    api = ApiClient(api_farm.url, None, tmp_path / "assets")
+    try:
+        stale = "0" * 16 if b.fence != "0" * 16 else "1" * 16
+        outcomes = api.upload_tiles(
+            job, "bw", [(a.tile, a.fence, _tile_exr(scene, a)), (b.tile, stale, _tile_exr(scene, b)), (c.tile, c.fence, b"not an exr")],
+            keep_trying=lambda: True,
+        )  # fmt: skip
+        assert [o["tile"] for o in outcomes] == [a.tile, b.tile, c.tile]
+        assert outcomes[0]["status"] == "ok" and outcomes[0]["done"] == 1
+        assert (outcomes[1]["status"], outcomes[1]["error"]) == ("refused", 409) and "fence" in outcomes[1]["detail"]
+        assert (outcomes[2]["status"], outcomes[2]["error"]) == ("refused", 422) and "body" in outcomes[2]["detail"]
+        # a's upload delivered again (at least once) is a duplicate; b and c are still the worker's to send
+        again = api.upload_tiles(job, "bw", [(a.tile, a.fence, _tile_exr(scene, a)), (d.tile, d.fence, _tile_exr(scene, d))], lambda: True)
+        assert [o["status"] for o in again] == ["duplicate", "ok"]
+        counts = api_farm.client.job(job, tiles=False)["counts"]
+        assert counts["done"] == 2
+        # the batch's own fields are checked before anything is stored, each named
+        url = f"{api_farm.url}/v1/jobs/{job}/tile-batch"
+        bad = [
+            ({"tiles": "1,2", "fences": b.fence, "sizes": "3,3"}, "tiles, fences, sizes"),
+            ({"tiles": "1,x", "fences": f"{b.fence},{c.fence}", "sizes": "3,3"}, "tiles:"),
+            ({"tiles": f"{b.tile}", "fences": "zz", "sizes": "3"}, "fences:"),
+            ({"tiles": f"{b.tile}", "fences": b.fence, "sizes": "4"}, "sizes:"),
+        ]
+        for params, field in bad:
+            r = httpx.put(url, params={**params, "worker": "bw"}, content=b"abc")
+            assert r.status_code == 422 and field in r.json()["detail"], (params, r.text)
+        assert api_farm.client.job(job, tiles=False)["counts"]["done"] == 2
+    finally:
+        api.close()
+
+
+def test_kill_9_of_a_worker_holding_a_batch_loses_and_doubles_nothing(tmp_path):
+    # 16 tiles of 8x8 of ~0.2 s each; the victim batches all it renders (it would upload only
+    # when the queue ran dry), the worker after it batches by 4
+    raw = tiny_scene(width=32, height=32, tile=8, spp=slow_spp(0.2, tile=8), seed=3, name="batchkill")
+    reference = render_in_process(raw)
+    with start_farm(tmp_path / "farm", workers=0, lease=1.0) as farm:
+        victim = farm.add_worker(CLFARM_WORKER_ID="victim", CLFARM_UPLOAD_BATCH_TILES="64", CLFARM_UPLOAD_BATCH_SECONDS="60")
+        farm.wait_workers(1)
+        jid = farm.client.submit(raw, no_cache=True)["id"]
+        deadline = time.monotonic() + 60
+        while True:  # the victim holds rendered tiles, none uploaded
+            tiles = farm.client.job(jid)["tiles"]
+            held = [t for t in tiles if t["state"] == "rendering" and t["worker"] == "victim"]
+            if len(held) >= 4:
+                break
+            assert time.monotonic() < deadline, tiles
+            time.sleep(0.02)
+        os.kill(victim.pid, signal.SIGKILL)
+        victim.wait()
+        assert farm.client.job(jid, tiles=False)["counts"]["done"] == 0
+        farm.add_worker(CLFARM_UPLOAD_BATCH_TILES="4")
+        job = farm.wait_job(jid, timeout=90)
+        assert job["state"] == "done", job
+        assert job["counts"]["done"] == len(job["tiles"]) == 16
+        retaken = [t for t in job["tiles"] if t["attempts"] == 2]
+        assert len(retaken) >= 3 and all(t["worker"] != "victim" for t in retaken)
+        farm.client.fetch_image(jid, tmp_path / "out.exr")
+        assert_same_image(tmp_path / "out.exr", reference)
