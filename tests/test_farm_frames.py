@@ -246,7 +246,9 @@ def test_cli_submit_frames_wait_retry_frame_and_fetch_one_frame(shared_farm, tmp
 def test_a_sequence_survives_an_api_restart_and_a_redis_restart(farm_factory, tmp_path):
     from farm_fixtures import slow_spp
 
-    scene = camera_sequence(width=16, height=16, tile=8, spp=slow_spp(0.2, tile=8), frames=6)
+    # 10 frames: a worker that batches its uploads (upload_batch_tiles) gets a frame or two ahead
+    # while the API is down, and the Redis restart must still land mid-sequence.
+    scene = camera_sequence(width=16, height=16, tile=8, spp=slow_spp(0.2, tile=8), frames=10)
     farm = farm_factory(workers=1, lease=3.0)
     farm.wait_workers(1)
     jid = farm.client.submit(scene)["id"]
@@ -267,8 +269,8 @@ def test_a_sequence_survives_an_api_restart_and_a_redis_restart(farm_factory, tm
     time.sleep(0.5)
     farm.redis.start()
     job = farm.wait_job(jid, timeout=90)
-    assert job["state"] == "done" and job["frames_done"] == 6, job
-    for k in range(1, 7):
+    assert job["state"] == "done" and job["frames_done"] == 10, job
+    for k in range(1, 11):
         out = tmp_path / f"f{k}.exr"
         farm.client.fetch_frame(jid, k, out)
         assert_frame_is_the_still(out, scene, k)
