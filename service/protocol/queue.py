@@ -307,6 +307,30 @@ class Queue(
         (s, f, w), (first, spp) = cast("list[list[str | None]]", pipe.execute())
         return s, f or None, w or None, None if spp is None else (int(first or 0), int(spp))
 
+    def upload_checks(self, job_id: str, tiles: list[int]) -> list[tuple[str | None, str | None, str | None, tuple[int, int] | None]]:
+        """`upload_check` of several tiles of a job in one round trip (a batch upload)."""
+        pipe = self.r.pipeline(transaction=False)
+        pipe.hmget(self._k("job", job_id, "tiles"), [f"{field}:{tile}" for tile in tiles for field in ("s", "f", "w")])
+        pipe.hmget(self._k("job", job_id), ["first_sample", "spp"])
+        values, (first, spp) = cast("list[list[str | None]]", pipe.execute())
+        samples = None if spp is None else (int(first or 0), int(spp))
+        return [(values[3 * i], values[3 * i + 1] or None, values[3 * i + 2] or None, samples) for i in range(len(tiles))]
+
+    def complete_many(self, job_id: str, done: list[tuple[int, str, str, float]]) -> list[tuple[str, int, int]]:
+        """`complete` of several stored tiles ((tile, fence, worker, seconds)) in one round trip, each
+        its own script call (atomic one by one, in order: as many `complete` calls would)."""
+        secs = [_finite_seconds("seconds", seconds) for _, _, _, seconds in done]
+        pipe = self.r.pipeline(transaction=False)
+        for (tile, fence, worker, _), s in zip(done, secs, strict=True):
+            args = [self.prefix, job_id, tile, fence, worker, repr(s), self.lease_ms, "tile", *TILE_SECONDS_BUCKETS]
+            self.scripts.complete(args=args, client=pipe)
+        out = []
+        for res in pipe.execute():
+            if res[0] == "invalid":
+                raise ValueError(res[1])
+            out.append((res[0], int(res[1]) if len(res) > 1 else 0, int(res[2]) if len(res) > 2 else 0))
+        return out
+
     def complete(self, job_id: str, tile: int, fence: str, worker: str, seconds: float, kind: str = "tile") -> tuple[str, int, int]:
         """Mark a stored task done and XACK it: ('ok' | 'finalize' | 'duplicate' | 'stale' | 'gone', done, total).
 

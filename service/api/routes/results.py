@@ -193,21 +193,47 @@ async def put_tile_batch(
 
 
 def _store_batch(farm: Farm, job_id: str, worker: str, entries: list[tuple[int, str, int]], body: bytes) -> BatchUploadOutcome:
-    results, at = [], 0
-    for tile, fence, size in entries:
+    """Each tile as `_store_tile` would store it, with one Redis round trip for the checks and one for the completions."""
+    checks = farm.queue.upload_checks(job_id, [tile for tile, _, _ in entries])
+    outcomes: list[BatchTileOutcome | None] = [None] * len(entries)
+    stored: list[tuple[int, TileResult]] = []  # (entry index, result) of the tiles stored, to complete
+    at = 0
+    for i, ((tile, fence, size), known) in enumerate(zip(entries, checks, strict=True)):
         data, at = body[at : at + size], at + size
         try:
-            out = _store_tile(farm, job_id, tile, fence, worker, data)
-            results.append(BatchTileOutcome(tile=tile, status=out.status, done=out.done, total=out.total))
+            result = _check_and_store(farm, job_id, tile, fence, worker, data, known)
         except ApiError as e:
-            results.append(BatchTileOutcome(tile=tile, status="refused", error=e.status, detail=e.detail))
-    return BatchUploadOutcome(results=results)
+            outcomes[i] = BatchTileOutcome(tile=tile, status="refused", error=e.status, detail=e.detail)
+            continue
+        if result is None:
+            outcomes[i] = BatchTileOutcome(tile=tile, status="duplicate")
+        else:
+            stored.append((i, result))
+    completed = farm.queue.complete_many(job_id, [(entries[i][0], entries[i][1], worker, r.seconds) for i, r in stored]) if stored else []
+    for (i, result), (status, done, total) in zip(stored, completed, strict=True):
+        tile, fence, _ = entries[i]
+        try:
+            out = _completed(farm, job_id, tile, fence, result, status, done, total)
+            outcomes[i] = BatchTileOutcome(tile=tile, status=out.status, done=out.done, total=out.total)
+        except ApiError as e:
+            outcomes[i] = BatchTileOutcome(tile=tile, status="refused", error=e.status, detail=e.detail)
+    return BatchUploadOutcome(results=[o for o in outcomes if o is not None])
 
 
 def _store_tile(farm: Farm, job_id: str, tile: int, fence: str, worker: str, data: bytes) -> UploadOutcome:
-    state, current, claimant, samples = farm.queue.upload_check(job_id, tile)  # one Redis round trip
-    if not fence_is_current(farm, job_id, tile, fence, worker, "tile", f"tile {tile}", known=(state, current, claimant)):
+    result = _check_and_store(farm, job_id, tile, fence, worker, data, farm.queue.upload_check(job_id, tile))  # one round trip
+    if result is None:
         return UploadOutcome(status="duplicate", done=0, total=0)
+    status, done, total = farm.queue.complete(job_id, tile, fence, worker, result.seconds)
+    return _completed(farm, job_id, tile, fence, result, status, done, total)
+
+
+def _check_and_store(farm: Farm, job_id: str, tile: int, fence: str, worker: str, data: bytes, known) -> TileResult | None:
+    """The upload's fence checked (``known``: `Queue.upload_check`'s answer) and its EXR vetted and
+    stored: the result to complete, None for a duplicate (this claim completed it already), or ApiError."""
+    state, current, claimant, samples = known
+    if not fence_is_current(farm, job_id, tile, fence, worker, "tile", f"tile {tile}", known=(state, current, claimant)):
+        return None
     scene, grid = farm.assembler.scene(job_id), farm.assembler.tiles(job_id)
     if scene is None or grid is None:
         raise ApiError(410, f"job {job_id} was deleted")
@@ -235,12 +261,18 @@ def _store_tile(farm: Farm, job_id: str, tile: int, fence: str, worker: str, dat
     # Stored (written once, read back from there to vet it, renamed into place only if it
     # passes) before the fence is re-checked atomically: a stale writer can only replace
     # the file with identical bytes (the RNG is keyed by pixel and sample).
-    result = farm.storage.put_tile_checked(job_id, tile, data, vet)
-    status, done, total = farm.queue.complete(job_id, tile, fence, worker, result.seconds)
+    return farm.storage.put_tile_checked(job_id, tile, data, vet)
+
+
+def _completed(farm: Farm, job_id: str, tile: int, fence: str, result: TileResult, status: str, done: int, total: int) -> UploadOutcome:
+    """After the tile's completion script: its outcome, and the frame's or job's assembly when it was the last."""
     if status == "stale":
         raise ApiError(409, f"fence: {fence} is stale (tile {tile} was taken over)")
     if status == "gone":
         raise ApiError(410, f"job {job_id} is no longer rendering (cancelled, failed or deleted)")
+    scene, grid = farm.assembler.scene(job_id), farm.assembler.tiles(job_id)
+    if scene is None or grid is None:  # deleted since it was stored: nothing to assemble
+        return UploadOutcome(status=status, done=done, total=total)
     sequence = scene.animation is not None and scene.animation.frame_count() > 1
     farm.assembler.add_tile(job_id, result, tile // len(grid) if sequence else None)
     if status == "frame":
