@@ -1058,6 +1058,108 @@ paths:
             schema:
               type: string
               format: binary
+  /v1/jobs/{job_id}/tile-batch:
+    put:
+      tags:
+      - results
+      summary: Put Tile Batch
+      operationId: put_tile_batch_v1_jobs__job_id__tile_batch_put
+      security:
+      - workerToken: []
+      parameters:
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          pattern: ^[0-9a-z]{6,32}$
+          description: job id
+          title: Job Id
+        description: job id
+      - name: tiles
+        in: query
+        required: true
+        schema:
+          type: string
+          minLength: 1
+          maxLength: 20000
+          description: the tile tasks, comma-separated
+          title: Tiles
+        description: the tile tasks, comma-separated
+      - name: fences
+        in: query
+        required: true
+        schema:
+          type: string
+          minLength: 1
+          maxLength: 20000
+          description: each tile's fence token, comma-separated, in the order of `tiles`
+          title: Fences
+        description: each tile's fence token, comma-separated, in the order of `tiles`
+      - name: sizes
+        in: query
+        required: true
+        schema:
+          type: string
+          minLength: 1
+          maxLength: 20000
+          description: 'each tile''s EXR size in bytes, comma-separated: the body is the EXRs one after the other'
+          title: Sizes
+        description: 'each tile''s EXR size in bytes, comma-separated: the body is the EXRs one after the other'
+      - name: worker
+        in: query
+        required: true
+        schema:
+          type: string
+          minLength: 1
+          maxLength: 200
+          description: the uploading worker's id
+          title: Worker
+        description: the uploading worker's id
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/BatchUploadOutcome'
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemDetails'
+          description: Unauthorized
+        '403':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemDetails'
+          description: Forbidden
+        '413':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemDetails'
+          description: Request Entity Too Large
+        '422':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemDetails'
+          description: Unprocessable Entity
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemDetails'
+          description: Service Unavailable
+      requestBody:
+        required: true
+        content:
+          application/octet-stream:
+            schema:
+              type: string
+              format: binary
   /v1/jobs/{job_id}/frames:
     get:
       tags:
@@ -2314,6 +2416,55 @@ components:
       - sha256
       - size
       title: AssetInfo
+    BatchTileOutcome:
+      properties:
+        tile:
+          type: integer
+          title: Tile
+          description: the tile task
+        status:
+          type: string
+          title: Status
+          description: as a single upload's (ok, frame, finalize, duplicate), or refused
+        done:
+          type: integer
+          title: Done
+          description: tasks of this kind done in the job (0 unless stored)
+          default: 0
+        total:
+          type: integer
+          title: Total
+          description: tasks of this kind in the job (0 unless stored)
+          default: 0
+        error:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Error
+          description: 'refused: the HTTP status a single upload of the tile would have had (404, 409, 410, 422)'
+        detail:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Detail
+          description: 'refused: why'
+      type: object
+      required:
+      - tile
+      - status
+      title: BatchTileOutcome
+    BatchUploadOutcome:
+      properties:
+        results:
+          items:
+            $ref: '#/components/schemas/BatchTileOutcome'
+          type: array
+          title: Results
+          description: one per uploaded tile, in the order of `tiles`
+      type: object
+      required:
+      - results
+      title: BatchUploadOutcome
     FailedAttempt:
       properties:
         attempt:

@@ -702,7 +702,7 @@ class Worker:
             return
         for r, outcome in zip(batch, outcomes, strict=True):
             with self.task_log.task(_log_key(r.cur.task)):
-                self._upload_logged(r.cur, lambda o=outcome: _outcome(o), r.seconds)
+                self._upload_logged(r.cur, functools.partial(_outcome, outcome), r.seconds)
 
     def _upload_logged(self, cur: _InFlight, send: Callable[[], dict], seconds: float) -> None:
         task = cur.task
