@@ -265,9 +265,10 @@ def scaling(args, tmp: Path) -> None:
     print(f"  2 workers vs 1: {_median(speedups):.2f}x (target >= 1.8x; runs {', '.join(f'{x:.2f}' for x in speedups)})")
 
 
-def upload_costs(tile: int, size: int, tmp: Path) -> None:
+def upload_costs(tile: int, size: int, tmp: Path, batch: int = 1) -> None:
     """CPU milliseconds per tile of the farm's path without rendering: a worker-like loop (claim,
-    encode a tile EXR, upload it) against the real API and Redis, every tile of one job."""
+    encode a tile EXR, upload it, ``batch`` tiles per request as `upload_batch_tiles` does)
+    against the real API and Redis, every tile of one job."""
     import numpy as np
 
     from service.localfarm import LocalFarm
@@ -281,7 +282,7 @@ def upload_costs(tile: int, size: int, tmp: Path) -> None:
     raw = cornell(size, 4, tile)
     scene = validate_scene(raw)
     grid = tile_grid(scene.film)
-    with LocalFarm(Settings(), workers=0, data_dir=tmp / f"uploads{tile}", redis_url="") as farm:
+    with LocalFarm(Settings(), workers=0, data_dir=tmp / f"uploads{tile}x{batch}", redis_url="") as farm:
         from service.client import FarmClient
 
         with FarmClient(farm.url) as client:
@@ -292,9 +293,10 @@ def upload_costs(tile: int, size: int, tmp: Path) -> None:
         spent = {"claim": 0.0, "encode": 0.0, "upload": 0.0}
         api0, redis0 = cpu_seconds(farm.api.pid), cpu_seconds(farm.redis.proc.pid)
         n = 0
+        held: list = []  # (task, exr) waiting for their batch
         while True:
             c = time.process_time()
-            task, _, _ = queue.claim_for("bench-worker")
+            task, _, _ = queue.claim_for("bench-worker", held=[t for t, _ in held])
             spent["claim"] += time.process_time() - c
             if task is None:
                 break
@@ -310,15 +312,32 @@ def upload_costs(tile: int, size: int, tmp: Path) -> None:
             c = time.process_time()
             exr = result.to_exr_bytes(size, size)
             spent["encode"] += time.process_time() - c
-            c = time.process_time()
-            api.upload_tile(task.job, task.tile, task.fence, "bench-worker", exr, keep_trying=lambda: True)
-            spent["upload"] += time.process_time() - c
+            held.append((task, exr))
             n += 1
+            if len(held) >= batch:
+                c = time.process_time()
+                _upload(api, held)
+                spent["upload"] += time.process_time() - c
+                held = []
+        if held:
+            c = time.process_time()
+            _upload(api, held)
+            spent["upload"] += time.process_time() - c
         time.sleep(0.5)  # the last completion's assembly
         api_ms, redis_ms = (1000 * (cpu_seconds(p) - c0) / n for p, c0 in ((farm.api.pid, api0), (farm.redis.proc.pid, redis0)))
         api.close()
     worker = ", ".join(f"{k} {1000 * v / n:.2f}" for k, v in spent.items())
-    print(f"  {tile}x{tile} tiles ({n}, {len(exr)} B EXR): worker {worker}; API {api_ms:.2f}; Redis {redis_ms:.2f}")
+    print(f"  {tile}x{tile} tiles ({n}, {len(exr)} B EXR), {batch} per upload: worker {worker}; API {api_ms:.2f}; Redis {redis_ms:.2f}")
+
+
+def _upload(api, held: list) -> None:
+    """One request for the tiles held: the single-tile PUT for one, the tile batch for more."""
+    if len(held) == 1:
+        task, exr = held[0]
+        api.upload_tile(task.job, task.tile, task.fence, "bench-worker", exr, keep_trying=lambda: True)
+        return
+    outcomes = api.upload_tiles(held[0][0].job, "bench-worker", [(t.tile, t.fence, exr) for t, exr in held], lambda: True)
+    assert all(o["status"] != "refused" for o in outcomes), outcomes
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -330,6 +349,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--tiny", type=int, default=128, help="film edge of the tiny-tile end-to-end run")
     ap.add_argument("--tile-sizes", type=int, nargs="+", default=None, help="tile edges (default 16 64; 32 with --frames)")
     ap.add_argument("--repeat", type=int, default=3, help="interleaved runs of each measurement (medians printed)")
+    ap.add_argument("--upload-batch", type=int, default=8, help="tiles per upload of the uploads line (besides 1)")
     ap.add_argument("--scaling-spp", type=int, default=64, help="samples per pixel of the 1-thread scaling line")
     ap.add_argument(
         "--only",
@@ -359,7 +379,8 @@ def main(argv: list[str] | None = None) -> None:
         if "uploads" in args.only:
             print("per-tile CPU ms of claim, encode and upload, no render (a worker-like loop; the API and Redis processes):")
             for tile in args.tile_sizes:
-                upload_costs(tile, args.size, tmp)
+                for batch in sorted({1, args.upload_batch}):
+                    upload_costs(tile, args.size, tmp, batch)
         if "dispatch" in args.only:
             print(f"dispatch through one Redis ({args.tiles} tasks, claim + complete scripts, no render):")
             for c in (1, 2):
