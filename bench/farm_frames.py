@@ -14,11 +14,21 @@ the BVH builds the workers made for the sequence (a camera-only animation:
 one per worker, whatever N) next to the N the in-process loop makes, and the
 CPU seconds of both (the in-process loop's; the farm's API, workers and
 Redis), which a machine shared with other work skews less than wall time.
+
+The two sides do not run alike on the cores: in-process is one process whose
+PoCL has a thread per core (as `clfarm render --in-process` runs); the farm is
+2 workers of cores/2 PoCL threads each (as `clfarm up --workers 2` starts
+them) plus the API and Redis. So the wall-time overhead compares what a user
+waits for each way, and the CPU overhead what each way costs the machine;
+"cores busy" (CPU seconds / wall seconds) shows how much of the machine each
+side kept busy: on a loaded machine the farm's 4 processes get a larger share
+of it than the one in-process process, which flatters the farm's wall time.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -119,6 +129,11 @@ def run(frames: int, size: int, spp: int, tile: int, tmp: Path, workers: int = 2
         f"   overhead {100 * (ratio - 1):+6.1f} % ({1000 * (wall - ref_wall) / frames:+.1f} ms per frame)"
     )
     print(f"  frames done {job['frames_done']}/{job['frames']}")
+    cores = os.cpu_count() or 1
+    print(
+        f"  in-process: 1 process of {cores} PoCL threads, cores busy {ref_cpu / ref_wall:.2f}; "
+        f"farm: {workers} workers of {max(1, cores // workers)} PoCL thread(s) + API + Redis, cores busy {cpu_total / wall:.2f}"
+    )
     # CPU time depends less on what else the machine runs (wall time does: on a shared
     # machine the farm's processes get more of it than the one in-process loop).
     last = farms[-1][1]
