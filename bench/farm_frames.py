@@ -116,7 +116,7 @@ def run(frames: int, size: int, spp: int, tile: int, tmp: Path, workers: int = 2
     cpu_total = statistics.median(sum(f[1].values()) for f in farms)
     ratio = statistics.median(f[0] / r["seconds"] for f, r in zip(farms, refs, strict=True))
     cpu_ratio = statistics.median(sum(f[1].values()) / r["cpu_seconds"] for f, r in zip(farms, refs, strict=True))
-    job = farms[-1][2]
+    job = farms[0][2]  # the first run's BVH builds (later ones reuse the workers' BVHs of the same geometry)
     print(f"device: {refs[0]['device']}")
     n_tiles = (-(-size // tile)) ** 2
     print(

@@ -23,10 +23,18 @@ first, resuming after ``<entry>.1`` goes on with the next entry. The
 taken, so its id is that entry's, with ``.1`` (``0-0.1`` for a job without
 events yet). The stream ends after the job reaches
 a terminal state (or is deleted).
+
+Events are read in bursts: after a read that found some, the stream waits
+`GATHER_SECONDS` before the next, so that a busy job's events (several per
+tile, a tile every few milliseconds on a farm) come a few dozen per read
+rather than one: each read of the stream cost the API about as much CPU as
+storing a small tile (docs/farm-overhead.md). A watcher sees them at most
+that much later.
 """
 
 from __future__ import annotations
 
+import asyncio
 import json
 from collections.abc import AsyncIterator, Awaitable, Callable
 from typing import cast
@@ -38,6 +46,7 @@ from .protocol.connection import MAX_BLOCK_SECONDS
 from .protocol.keys import key
 
 TERMINAL = {s.value for s in TERMINAL_STATES}
+GATHER_SECONDS = 0.1  # after a read that found events, the wait before the next (see the module's docstring)
 
 
 class AsyncEvents:
@@ -138,7 +147,9 @@ async def job_events(
                 ended = True
         if ended:
             return
-        if not batch:
+        if batch:
+            await asyncio.sleep(GATHER_SECONDS)
+        else:
             state = await events.job_state(job_id)
             if state is None:
                 yield sse("error", {"message": f"job {job_id} was deleted"})
