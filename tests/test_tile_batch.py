@@ -82,13 +82,14 @@ def test_each_tile_of_a_batch_is_answered_on_its_own(api_farm, tmp_path):  # noq
 
 
 def test_kill_9_of_a_worker_holding_a_batch_loses_and_doubles_nothing(tmp_path):
-    # 16 tiles of 8x8 of ~0.2 s each; the victim batches all it renders (it would upload only
-    # when the queue ran dry), the worker after it batches by 4
-    raw = tiny_scene(width=32, height=32, tile=8, spp=slow_spp(0.2, tile=8), seed=3, name="batchkill")
+    # 16 tiles of 8x8 of ~0.15 s each; the victim batches all it renders (it would upload only
+    # when the queue ran dry), the other worker batches by 4 and takes over the victim's
+    raw = tiny_scene(width=32, height=32, tile=8, spp=slow_spp(0.15, tile=8), seed=3, name="batchkill")
     reference = render_in_process(raw)
     with start_farm(tmp_path / "farm", workers=0, lease=1.0) as farm:
         victim = farm.add_worker(CLFARM_WORKER_ID="victim", CLFARM_UPLOAD_BATCH_TILES="64", CLFARM_UPLOAD_BATCH_SECONDS="60")
-        farm.wait_workers(1)
+        farm.add_worker(CLFARM_UPLOAD_BATCH_TILES="4")
+        farm.wait_workers(2)
         jid = farm.client.submit(raw, no_cache=True)["id"]
         deadline = time.monotonic() + 60
         while True:  # the victim holds rendered tiles, none uploaded
@@ -100,12 +101,12 @@ def test_kill_9_of_a_worker_holding_a_batch_loses_and_doubles_nothing(tmp_path):
             time.sleep(0.02)
         os.kill(victim.pid, signal.SIGKILL)
         victim.wait()
-        assert farm.client.job(jid, tiles=False)["counts"]["done"] == 0
-        farm.add_worker(CLFARM_UPLOAD_BATCH_TILES="4")
+        assert not [t for t in farm.client.job(jid)["tiles"] if t["state"] == "done" and t["worker"] == "victim"]
         job = farm.wait_job(jid, timeout=90)
         assert job["state"] == "done", job
         assert job["counts"]["done"] == len(job["tiles"]) == 16
         retaken = [t for t in job["tiles"] if t["attempts"] == 2]
-        assert len(retaken) >= 3 and all(t["worker"] != "victim" for t in retaken)
+        assert len(retaken) >= 4 and all(t["worker"] != "victim" for t in retaken)
+        assert sum(t["attempts"] for t in job["tiles"]) == 16 + len(retaken)  # nothing rendered twice but the victim's
         farm.client.fetch_image(jid, tmp_path / "out.exr")
         assert_same_image(tmp_path / "out.exr", reference)
