@@ -176,7 +176,7 @@ class TileResult:
         ch = {c: names.index(c) for c in CHANNELS}
         oy, ox = ty0 - region.y0, tx0 - region.x0
         inner = px[oy : oy + tile.height, ox : ox + tile.width]
-        for c in CHANNELS:
+        for c in CHANNELS if not np.isfinite(px).all() else ():  # one pass over all; each channel only to name the bad one
             bad = np.argwhere(~np.isfinite(px[..., ch[c]]))
             if len(bad):
                 by, bx = (int(v) for v in bad[0])
