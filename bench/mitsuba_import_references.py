@@ -177,6 +177,78 @@ f 1/1/1 3/3/1 4/4/1
 """
 
 
+UVQUAD_PLY = """ply
+format ascii 1.0
+element vertex 4
+property float x
+property float y
+property float z
+property float nx
+property float ny
+property float nz
+property float u
+property float v
+element face 2
+property list uchar int vertex_indices
+end_header
+-1 -1 0 0 0 1 0 0
+1 -1 0 0 0 1 1 0
+1 1 0 0 0 1 1 1
+-1 1 0 0 0 1 0 1
+3 0 1 2
+3 0 2 3
+"""
+
+
+def write_flat_png(path: Path) -> None:
+    """A 2×2 flat normal map (128, 128, 255): it makes a material bitmap-textured and leaves its shading alone."""
+    import OpenImageIO as oiio
+
+    img = np.zeros((2, 2, 3), np.uint8)
+    img[...] = [128, 128, 255]
+    out = oiio.ImageOutput.create(str(path))
+    out.open(str(path), oiio.ImageSpec(2, 2, 3, oiio.UINT8))
+    out.write_image(img)
+    out.close()
+
+
+# One checkerboard material (to_uv scaled and moved off the unit square's symmetries) on every shape kind: an obj and a
+# ply with the same file uvs (Mitsuba turns the OBJ's v, not the PLY's), a rectangle and a disk as they are, and, under
+# a flat bitmap normal map, a rectangle (imported as a mesh) and a disk (imported mirrored) whose v clfarm turns.
+# Orthographic from +z, lit by a constant environment: each pixel is its check's colour (one-sided diffuse, flat).
+CHECKERS = """<scene version="3.0.0">
+    <integrator type="path"><integer name="max_depth" value="3"/></integrator>
+    <sensor type="orthographic">
+        <transform name="to_world"><scale x="3" y="3" z="1"/><lookat origin="0, 0, 4" target="0, 0, 0" up="0, 1, 0"/></transform>
+        <sampler type="independent"><integer name="sample_count" value="64"/></sampler>
+        <film type="hdrfilm"><integer name="width" value="64"/><integer name="height" value="48"/>
+            <rfilter type="box"/></film>
+    </sensor>
+    <bsdf type="diffuse" id="checks"><texture type="checkerboard" name="reflectance">
+        <rgb name="color0" value="0.9, 0.6, 0.1"/><rgb name="color1" value="0.1, 0.3, 0.8"/>
+        <transform name="to_uv"><scale x="1" y="1.5"/><translate x="0.15" y="0.3"/></transform></texture></bsdf>
+    <bsdf type="normalmap" id="flat_checks">
+        <texture type="bitmap" name="normalmap"><string name="filename" value="textures/flat.png"/><boolean name="raw" value="true"/>
+            <string name="filter_type" value="nearest"/></texture>
+        <ref id="checks"/>
+    </bsdf>
+    <shape type="obj"><string name="filename" value="meshes/uvquad.obj"/>
+        <transform name="to_world"><scale value="0.9"/><translate x="-2" y="1"/></transform><ref id="checks"/></shape>
+    <shape type="ply"><string name="filename" value="meshes/uvquad.ply"/>
+        <transform name="to_world"><scale value="0.9"/><translate x="0" y="1"/></transform><ref id="checks"/></shape>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="0.9"/><translate x="2" y="1"/></transform><ref id="checks"/></shape>
+    <shape type="disk">
+        <transform name="to_world"><scale value="0.9"/><translate x="-2" y="-1"/></transform><ref id="checks"/></shape>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="0.9"/><translate x="0" y="-1"/></transform><ref id="flat_checks"/></shape>
+    <shape type="disk">
+        <transform name="to_world"><scale value="0.9"/><translate x="2" y="-1"/></transform><ref id="flat_checks"/></shape>
+    <emitter type="constant"/>
+</scene>
+"""
+
+
 def write_corners_png(path: Path) -> None:
     """A 4×4 picture whose quadrants differ (red top left, green top right, blue bottom left, white bottom right)."""
     import OpenImageIO as oiio
@@ -612,9 +684,11 @@ def write_scenes() -> None:
     (FOLDER / "meshes" / "quad.ply").write_text(QUAD_PLY)
     (FOLDER / "meshes" / "colorquad.ply").write_text(COLORQUAD_PLY)
     (FOLDER / "meshes" / "uvquad.obj").write_text(UVQUAD_OBJ)
+    (FOLDER / "meshes" / "uvquad.ply").write_text(UVQUAD_PLY)
     (FOLDER / "textures").mkdir(exist_ok=True)
     write_corners_png(FOLDER / "textures" / "corners.png")
     write_tilts_png(FOLDER / "textures" / "tilts.png")
+    write_flat_png(FOLDER / "textures" / "flat.png")
     write_sky_exr(FOLDER / "textures" / "sky.exr")
     (FOLDER / "rough.xml").write_text(ROUGH)
     (FOLDER / "ortho_envmap.xml").write_text(ORTHO_ENVMAP)
@@ -625,6 +699,7 @@ def write_scenes() -> None:
     (FOLDER / "rough_plastic.xml").write_text(ROUGH_PLASTIC)
     (FOLDER / "rough_plastic_beckmann.xml").write_text(ROUGH_PLASTIC_BECKMANN)
     (FOLDER / "disks.xml").write_text(DISKS)
+    (FOLDER / "checkers.xml").write_text(CHECKERS)
     (FOLDER / "rough_glass.xml").write_text(ROUGH_GLASS)
     (FOLDER / "beckmann.xml").write_text(BECKMANN)
     (FOLDER / "textured.xml").write_text(TEXTURED)

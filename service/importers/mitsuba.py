@@ -40,6 +40,7 @@ from ..scene.interpolation import polar_decomposition, quaternion_matrix
 from ..scene.lights import ENVMAP_FORMATS
 from ..scene.meshfile import MeshFileError, load_mesh
 from ..scene.plycolors import ply_colors_are_integers, ply_vertex_colors
+from . import mitsuba_uv
 from .errors import ImportRefused
 from .mitsuba_objects import Obj, build
 from .mitsuba_plugins import VERTEX_COLOR, Context, bsdf, integrator, rfilter, rgb
@@ -61,6 +62,7 @@ class _MitsubaImport:
         self.files: dict[str, FileEntry] = {}
         self.bounds = Bounds()
         self.pending_meshes: list[tuple[str, str, np.ndarray]] = []
+        self.turned_materials: dict[str, str] = {}  # a named material -> its copy for turned-v shapes (mitsuba_uv)
         self.ctx = Context(self.warnings, self.add_file, self.derive_file)
 
     def add_file(self, uri: str, where: str) -> str:
@@ -185,7 +187,8 @@ class _MitsubaImport:
             grey = 0.0 if "emission" in out else 0.5
             out["material"] = {"type": "diffuse", "reflectance": [grey] * 3, "two_sided": False}
         self._vertex_colors(obj, out, materials)
-        if _bitmap_textured(out["material"], materials):
+        bitmap = _bitmap_textured(out["material"], materials)
+        if bitmap:
             if t == "rectangle":
                 # Mitsuba's rectangle has v = (y + 1)/2 with image row 0 at v = 0; clfarm's row 0 is at v = 1.
                 # As a mesh with Mitsuba's uvs (v turned) the picture lands where Mitsuba puts it.
@@ -202,6 +205,15 @@ class _MitsubaImport:
                 # disk mirrored in its own y (the same disk, the same front: the mirror keeps +z) holds v' = 1 - v, which
                 # the bitmap's offset turns back, as for a rectangle's or an OBJ's turned v (mitsuba_plugins.texture).
                 out["transform"] = [{"matrix": _rows(m @ np.diag([1.0, -1.0, 1.0, 1.0]))}]
+            elif t == "ply":
+                self.ctx.warn(
+                    obj,
+                    "a bitmap on a ply: Mitsuba reads the PLY's (u, v) as clfarm does, where the bitmap's rows are "
+                    "placed for an OBJ's turned v; the picture lands mirrored in v",
+                )
+        if mitsuba_uv.turns_v(t, bitmap):
+            # clfarm's v here is 1 - Mitsuba's: the checkerboards read the turned copy of the material
+            out["material"] = mitsuba_uv.material_for_turned_shape(out["material"], materials, self.turned_materials)
         for tag in ("medium", "sensor"):
             if obj.children_of(tag):
                 raise ImportRefused(f"{obj.children_of(tag)[0].label()}: a <{tag}> inside a shape is not supported")

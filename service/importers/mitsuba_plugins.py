@@ -201,7 +201,7 @@ def texture(obj: Obj, ctx: Context) -> dict:
         scale, offset = _uv_transform(obj, ctx)
         out = {"type": "checkerboard", "color0": color0, "color1": color1, "checks": [2, 2], "scale": scale}
         if offset != [0.0, 0.0]:
-            out["offset"] = offset  # a checkerboard keeps the shape's own (u, v): no turn
+            out["offset"] = offset  # for Mitsuba's own v: a shape whose v is turned reads mitsuba_uv.turned_checkerboard
         return out
     raise ImportRefused(
         f"{obj.label()}: the texture plugin '{obj.type}' is not supported (bitmap, checkerboard; mesh_attribute vertex_color "
