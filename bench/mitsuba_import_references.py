@@ -214,7 +214,8 @@ def write_flat_png(path: Path) -> None:
 
 # One checkerboard material (to_uv scaled and moved off the unit square's symmetries) on every shape kind: an obj and a
 # ply with the same file uvs (Mitsuba turns the OBJ's v, not the PLY's), a rectangle and a disk as they are, and, under
-# a flat bitmap normal map, a rectangle (imported as a mesh) and a disk (imported mirrored) whose v clfarm turns.
+# a flat bitmap normal map, a rectangle imported as a mesh whose v clfarm turns (a disk takes no normal map: its
+# mirrored case, v turned too, is tests/test_import_mitsuba.py's).
 # Orthographic from +z, lit by a constant environment: each pixel is its check's colour (one-sided diffuse, flat).
 CHECKERS = """<scene version="3.0.0">
     <integrator type="path"><integer name="max_depth" value="3"/></integrator>
@@ -242,8 +243,6 @@ CHECKERS = """<scene version="3.0.0">
         <transform name="to_world"><scale value="0.9"/><translate x="-2" y="-1"/></transform><ref id="checks"/></shape>
     <shape type="rectangle">
         <transform name="to_world"><scale value="0.9"/><translate x="0" y="-1"/></transform><ref id="flat_checks"/></shape>
-    <shape type="disk">
-        <transform name="to_world"><scale value="0.9"/><translate x="2" y="-1"/></transform><ref id="flat_checks"/></shape>
     <emitter type="constant"/>
 </scene>
 """

@@ -310,3 +310,51 @@ def test_surface_maps_map_field_for_field(tmp_path):
     # a non-raw normal map is sRGB-decoded by Mitsuba: forced srgb here (clfarm's auto reads data linear)
     r = _xml(MAPS.replace('<boolean name="raw" value="true"/>', ""), tmp_path)
     assert r.scene["materials"]["nm"]["bsdf"]["normal_map"]["colorspace"] == "srgb"
+
+
+def _clfarm_checker(tex: dict, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """clfarm's 2x2-check lookup (worker/texture_atlas.py: color0 at (0, 0)) at (su·u + ou, sv·v + ov)."""
+    (su, sv), (ou, ov) = tex["scale"], tex.get("offset", [0.0, 0.0])
+    x, y = np.mod(su * u + ou, 1.0) >= 0.5, np.mod(sv * v + ov, 1.0) >= 0.5
+    return np.where((x == y)[:, None], np.asarray(tex["color0"]), np.asarray(tex["color1"]))
+
+
+def test_a_shared_checkerboard_is_turned_for_the_obj_only(tmp_path):
+    """Mitsuba reads an OBJ's vt as (u, 1 - v) and a PLY's uvs as they are; clfarm keeps both files' v. The OBJ gets
+    a turned copy of the shared material, whose lookups at clfarm's v equal Mitsuba's own checkerboard at its v."""
+    import mitsuba as mi
+
+    mi.set_variant("scalar_rgb")
+    for name in ("uvquad.obj", "uvquad.ply"):
+        (tmp_path / name).write_bytes((DATA / "mitsuba" / "meshes" / name).read_bytes())
+    checker = (
+        '<texture type="checkerboard" name="reflectance"><rgb name="color0" value="0.9, 0.6, 0.1"/>'
+        '<rgb name="color1" value="0.1, 0.3, 0.8"/><transform name="to_uv"><scale x="1.3" y="2.7"/>'
+        '<translate x="0.15" y="-0.4"/></transform></texture>'
+    )
+    body = f'<bsdf type="diffuse" id="c">{checker}</bsdf>' + "".join(
+        f'<shape type="{kind}"><string name="filename" value="uvquad.{kind}"/><ref id="c"/></shape>' for kind in ("obj", "ply")
+    )
+    s = _xml(body + '<shape type="rectangle"><ref id="c"/></shape>', tmp_path).scene
+    validate_scene(s)
+    assert [shape["material"] for shape in s["shapes"]] == ["c-v-turned", "c", "c"]
+    plain, turned = s["materials"]["c"]["reflectance"], s["materials"]["c-v-turned"]["reflectance"]
+    tex = mi.load_dict(
+        {
+            "type": "checkerboard",
+            "color0": {"type": "rgb", "value": [0.9, 0.6, 0.1]},
+            "color1": {"type": "rgb", "value": [0.1, 0.3, 0.8]},
+            "to_uv": mi.ScalarTransform4f().translate([0.15, -0.4, 0.0]) @ mi.ScalarTransform4f().scale([1.3, 2.7, 1.0]),
+        }
+    )
+    rng = np.random.default_rng(1)
+    u, v = rng.uniform(-0.5, 1.5, 400), rng.uniform(-0.5, 1.5, 400)
+    theirs = []
+    for a, b in zip(u, v, strict=True):
+        si = mi.SurfaceInteraction3f()
+        si.uv = mi.Point2f(a, b)
+        theirs.append(list(tex.eval(si)))
+    theirs_arr = np.asarray(theirs)
+    np.testing.assert_allclose(_clfarm_checker(plain, u, v), theirs_arr, atol=1e-6)  # the PLY's and the rectangle's v
+    np.testing.assert_allclose(_clfarm_checker(turned, u, 1.0 - v), theirs_arr, atol=1e-6)  # the OBJ's v' = 1 - v
+    assert not np.allclose(_clfarm_checker(plain, u, 1.0 - v), theirs_arr)  # the untouched material on the OBJ: wrong

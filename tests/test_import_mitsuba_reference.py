@@ -57,6 +57,7 @@ SCENES = {
     "rough_plastic": (256, []),
     "rough_plastic_beckmann": (256, []),
     "disks": (512, []),
+    "checkers": (64, ["the tangent frame"]),
     "approximated": (256, []),
 }
 # The approximated scene's bounds (its name is from when its plugins were approximations): what it measured against
@@ -113,3 +114,13 @@ def test_disks_textures_lie_where_mitsubas_do():
     result, _ = import_path(FOLDER / "disks.xml", options=Options(spp=spp))
     image, _ = render_frame(validate_scene(result.scene), AssetSource(base_dir=FOLDER))
     assert_blocks_agree("disks", image.rgba[..., :3].astype(np.float64), _reference("disks"), 0.01, 0.04, k=8)
+
+
+def test_checkerboards_lie_where_mitsubas_do():
+    """One checkerboard material on an obj, a ply, a rectangle, a disk and a rectangle turned into a mesh, at 8x8
+    blocks: with the OBJ's and the meshed rectangle's v read unturned the checks land swapped and shifted (blocks
+    mean 0.029, max 0.27, measured); turned, blocks mean 0.002, max 0.009 at 64 spp."""
+    spp, _ = SCENES["checkers"]
+    result, _ = import_path(FOLDER / "checkers.xml", options=Options(spp=spp))
+    image, _ = render_frame(validate_scene(result.scene), AssetSource(base_dir=FOLDER))
+    assert_blocks_agree("checkers", image.rgba[..., :3].astype(np.float64), _reference("checkers"), 0.006, 0.04, k=8)

@@ -24,7 +24,5 @@
         <transform name="to_world"><scale value="0.9"/><translate x="-2" y="-1"/></transform><ref id="checks"/></shape>
     <shape type="rectangle">
         <transform name="to_world"><scale value="0.9"/><translate x="0" y="-1"/></transform><ref id="flat_checks"/></shape>
-    <shape type="disk">
-        <transform name="to_world"><scale value="0.9"/><translate x="2" y="-1"/></transform><ref id="flat_checks"/></shape>
     <emitter type="constant"/>
 </scene>
