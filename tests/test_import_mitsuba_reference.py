@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from service.importers import Options, import_path
+from service.importers import Options, import_path, write_imported
 from service.scene import validate_scene
 from tests.image_blocks import assert_blocks_agree, assert_means_agree, blocks
 from worker.assets import AssetSource
@@ -78,13 +78,19 @@ def _reference(name: str) -> np.ndarray:
     return np.asarray(buf.get_pixels(oiio.FLOAT), np.float64)[..., :3]
 
 
+def _ours(name: str, folder: Path):
+    """clfarm's render of the imported NAME.xml (the scene and its files, derived ones too, written in ``folder``)."""
+    spp, _ = SCENES[name]
+    result, source = import_path(FOLDER / f"{name}.xml", options=Options(spp=spp))
+    write_imported(result, source, folder / "scene.json")
+    image, _ = render_frame(validate_scene(result.scene), AssetSource(base_dir=folder))
+    return image.rgba[..., :3].astype(np.float64), result.warnings
+
+
 @pytest.fixture(scope="module", params=list(SCENES))
-def ours_and_reference(request):
-    spp, _ = SCENES[request.param]
-    result, _ = import_path(FOLDER / f"{request.param}.xml", options=Options(spp=spp))
-    scene = validate_scene(result.scene)
-    image, _ = render_frame(scene, AssetSource(base_dir=FOLDER))
-    return request.param, image.rgba[..., :3].astype(np.float64), _reference(request.param), result.warnings
+def ours_and_reference(request, tmp_path_factory):
+    ours, warnings = _ours(request.param, tmp_path_factory.mktemp(request.param))
+    return request.param, ours, _reference(request.param), warnings
 
 
 def test_exact_plugins_import_without_warnings(ours_and_reference):
@@ -116,11 +122,9 @@ def test_disks_textures_lie_where_mitsubas_do():
     assert_blocks_agree("disks", image.rgba[..., :3].astype(np.float64), _reference("disks"), 0.01, 0.04, k=8)
 
 
-def test_checkerboards_lie_where_mitsubas_do():
+def test_checkerboards_lie_where_mitsubas_do(tmp_path):
     """One checkerboard material on an obj, a ply, a rectangle, a disk and a rectangle turned into a mesh, at 8x8
     blocks: with the OBJ's and the meshed rectangle's v read unturned the checks land swapped and shifted (blocks
     mean 0.029, max 0.27, measured); turned, blocks mean 0.002, max 0.009 at 64 spp."""
-    spp, _ = SCENES["checkers"]
-    result, _ = import_path(FOLDER / "checkers.xml", options=Options(spp=spp))
-    image, _ = render_frame(validate_scene(result.scene), AssetSource(base_dir=FOLDER))
-    assert_blocks_agree("checkers", image.rgba[..., :3].astype(np.float64), _reference("checkers"), 0.006, 0.04, k=8)
+    ours, _ = _ours("checkers", tmp_path)
+    assert_blocks_agree("checkers", ours, _reference("checkers"), 0.006, 0.04, k=8)

@@ -73,7 +73,8 @@ class _MitsubaImport:
         return name
 
     def derive_file(self, uri: str, where: str, suffix: str, make) -> str:
-        """A file made from a referenced one (a √α roughness image): stored beside the scene as bytes."""
+        """A file made from a referenced one (a √α roughness image, a ply with v turned): stored beside the
+        scene as bytes; ``make`` raises ValueError or RuntimeError for a file it cannot convert."""
         source = confine(uri, where)
         name = f"mitsuba-derived/{posixpath.splitext(source)[0]}-{suffix}"
         if name not in self.files:
@@ -81,7 +82,8 @@ class _MitsubaImport:
             try:
                 self.files[name] = FileEntry(data=make(data))
             except (ValueError, RuntimeError) as e:
-                raise ImportRefused(f"{where}: '{uri}' could not be read as an image ({e})") from None
+                what = "a mesh" if suffix.endswith(".ply") else "an image"
+                raise ImportRefused(f"{where}: '{uri}' could not be read as {what} ({e})") from None
         return name
 
     def run(self, root) -> ImportResult:
@@ -206,11 +208,10 @@ class _MitsubaImport:
                 # the bitmap's offset turns back, as for a rectangle's or an OBJ's turned v (mitsuba_plugins.texture).
                 out["transform"] = [{"matrix": _rows(m @ np.diag([1.0, -1.0, 1.0, 1.0]))}]
             elif t == "ply":
-                self.ctx.warn(
-                    obj,
-                    "a bitmap on a ply: Mitsuba reads the PLY's (u, v) as clfarm does, where the bitmap's rows are "
-                    "placed for an OBJ's turned v; the picture lands mirrored in v",
-                )
+                # Mitsuba reads a PLY's (u, v) as clfarm does; the bitmap's rows are placed for a turned v: the
+                # same mesh with v turned (written beside the scene) carries it
+                uri = obj.get("filename", None, ("string",))
+                out["file"] = self.derive_file(uri, obj.label(), "v-turned.ply", mitsuba_uv.turned_ply)
         if mitsuba_uv.turns_v(t, bitmap):
             # clfarm's v here is 1 - Mitsuba's: the checkerboards read the turned copy of the material
             out["material"] = mitsuba_uv.material_for_turned_shape(out["material"], materials, self.turned_materials)

@@ -6,7 +6,8 @@ and read in its sources:
 
 * ``obj``: Mitsuba reads ``vt u v`` as (u, 1 − v) (src/shapes/obj.cpp), clfarm as
   (u, v): clfarm's v′ = 1 − v.
-* ``ply``: both take the file's (u, v): the same.
+* ``ply``: both take the file's (u, v): the same. With a bitmap it is replaced by
+  `turned_ply`, the same mesh with v′ = 1 − v, so that the bitmap's rows land right.
 * ``rectangle`` kept as clfarm's rectangle: the same (u, v) = ((x + 1)/2, (y + 1)/2).
   With a bitmap it becomes a two-triangle mesh whose uvs are turned (v′ = 1 − v),
   so that the bitmap's rows land where Mitsuba's do (`mitsuba_plugins.texture`).
@@ -23,6 +24,11 @@ from __future__ import annotations
 
 import copy
 
+import numpy as np
+
+from ..scene.meshfile import MeshFileError, load_mesh
+from ..scene.plycolors import ply_vertex_colors
+
 TURNED_SUFFIX = "-v-turned"
 """The name of a named material's copy for the shapes whose v is turned."""
 
@@ -31,8 +37,8 @@ def turns_v(shape_type: str, bitmap_textured: bool) -> bool:
     """Whether clfarm's v on this imported shape is 1 − Mitsuba's v (see the module's list)."""
     if shape_type == "obj":
         return True
-    if shape_type in ("rectangle", "disk"):
-        return bitmap_textured  # a bitmap turns them: the rectangle becomes a mesh, the disk is mirrored
+    if shape_type in ("rectangle", "disk", "ply"):
+        return bitmap_textured  # a bitmap turns them: the rectangle becomes a mesh, the disk is mirrored, the ply rewritten
     return False
 
 
@@ -96,3 +102,36 @@ def material_for_turned_shape(material, materials: dict, copies: dict[str, str])
         materials[name] = turned_material(materials[material])
         copies[material] = name
     return copies[material]
+
+
+def turned_ply(data: bytes) -> bytes:
+    """A binary PLY of the mesh clfarm reads from ``data`` with every v turned to 1 − v (doubles: the
+    positions, normals and uvs as clfarm reads them, exactly; vertex colours as the linear floats clfarm
+    decodes them to). ValueError: the file has no uvs or cannot be read."""
+    try:
+        mesh = load_mesh(data, "ply")
+    except MeshFileError as e:
+        raise ValueError(str(e)) from None
+    if mesh.uvs is None:
+        raise ValueError("the ply has no texture coordinates for a bitmap")
+    columns = [("x", mesh.vertices[:, 0]), ("y", mesh.vertices[:, 1]), ("z", mesh.vertices[:, 2])]
+    if mesh.normals is not None:
+        columns += [("nx", mesh.normals[:, 0]), ("ny", mesh.normals[:, 1]), ("nz", mesh.normals[:, 2])]
+    columns += [("u", mesh.uvs[:, 0]), ("v", 1.0 - mesh.uvs[:, 1])]
+    try:
+        rgb = ply_vertex_colors(data, len(mesh.vertices))
+    except MeshFileError:
+        rgb = None  # no colours (or not one per vertex: nothing a bitmap needs)
+    fields = [(name, "<f8") for name, _ in columns] + ([(c, "<f4") for c in ("red", "green", "blue")] if rgb is not None else [])
+    vertex = np.empty(len(mesh.vertices), np.dtype(fields))
+    for name, values in columns:
+        vertex[name] = values
+    if rgb is not None:
+        for i, c in enumerate(("red", "green", "blue")):
+            vertex[c] = rgb[:, i]
+    face = np.empty(len(mesh.faces), np.dtype([("n", "u1"), ("i", "<i4", 3)]))
+    face["n"], face["i"] = 3, mesh.faces
+    header = ["ply", "format binary_little_endian 1.0", f"element vertex {len(vertex)}"]
+    header += [f"property {'double' if t == '<f8' else 'float'} {name}" for name, t in fields]
+    header += [f"element face {len(face)}", "property list uchar int vertex_indices", "end_header"]
+    return ("\n".join(header) + "\n").encode() + vertex.tobytes() + face.tobytes()
