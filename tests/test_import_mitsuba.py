@@ -358,3 +358,36 @@ def test_a_shared_checkerboard_is_turned_for_the_obj_only(tmp_path):
     np.testing.assert_allclose(_clfarm_checker(plain, u, v), theirs_arr, atol=1e-6)  # the PLY's and the rectangle's v
     np.testing.assert_allclose(_clfarm_checker(turned, u, 1.0 - v), theirs_arr, atol=1e-6)  # the OBJ's v' = 1 - v
     assert not np.allclose(_clfarm_checker(plain, u, 1.0 - v), theirs_arr)  # the untouched material on the OBJ: wrong
+
+
+def test_a_bitmap_turns_a_disks_and_a_plys_v_and_their_checkerboards_follow(tmp_path):
+    """With a bitmap in its material a disk is mirrored (v turned) and a ply rewritten with v turned: their
+    checkerboards read the turned copy; a disk without one keeps the original. A ply without uvs is refused."""
+    from service.importers import ImportRefused
+    from service.scene.meshfile import load_mesh
+
+    _grey_png(tmp_path / "a.png", [[128, 128], [128, 128]])
+    (tmp_path / "uvquad.ply").write_bytes((DATA / "mitsuba" / "meshes" / "uvquad.ply").read_bytes())
+    (tmp_path / "quad.ply").write_bytes((DATA / "mitsuba" / "meshes" / "quad.ply").read_bytes())
+    bsdfs = (
+        '<bsdf type="roughplastic" id="rp"><texture type="bitmap" name="alpha"><string name="filename" value="a.png"/></texture>'
+        '<texture type="checkerboard" name="diffuse_reflectance"><transform name="to_uv"><scale x="2" y="3"/></transform>'
+        '</texture></bsdf><bsdf type="diffuse" id="c"><texture type="checkerboard" name="reflectance"/></bsdf>'
+    )
+    shapes = '<shape type="disk"><ref id="rp"/></shape><shape type="disk"><ref id="c"/></shape>'
+    shapes += '<shape type="ply"><string name="filename" value="uvquad.ply"/><ref id="rp"/></shape>'
+    r = _xml(bsdfs + shapes, tmp_path)
+    validate_scene(r.scene)
+    turned_disk, disk, ply = r.scene["shapes"]
+    assert (turned_disk["material"], disk["material"], ply["material"]) == ("rp-v-turned", "c", "rp-v-turned")
+    assert turned_disk["transform"][0]["matrix"][1][1] == -1.0 and disk["transform"][0]["matrix"][1][1] == 1.0
+    plain, turned = r.scene["materials"]["rp"]["diffuse_reflectance"], r.scene["materials"]["rp-v-turned"]["diffuse_reflectance"]
+    assert (turned["color0"], turned["color1"], turned["offset"]) == (plain["color1"], plain["color0"], [0.0, -3.0])
+    original, rewritten = load_mesh(tmp_path / "uvquad.ply", "ply"), load_mesh(r.files[ply["file"]].data, "ply")
+    assert ply["file"].endswith("-v-turned.ply")
+    np.testing.assert_array_equal(rewritten.vertices, original.vertices)
+    np.testing.assert_array_equal(rewritten.faces, original.faces)
+    np.testing.assert_array_equal(rewritten.normals, original.normals)
+    np.testing.assert_array_equal(rewritten.uvs, original.uvs * [1, -1] + [0, 1])
+    with pytest.raises(ImportRefused, match=r"shape.*quad\.ply.*no texture coordinates"):
+        _xml(bsdfs + '<shape type="ply"><string name="filename" value="quad.ply"/><ref id="rp"/></shape>', tmp_path)
