@@ -215,6 +215,12 @@ class _MitsubaImport:
         if mitsuba_uv.turns_v(t, bitmap):
             # clfarm's v here is 1 - Mitsuba's: the checkerboards read the turned copy of the material
             out["material"] = mitsuba_uv.material_for_turned_shape(out["material"], materials, self.turned_materials)
+            if mitsuba_uv.inexact_mask(_surface_of(out["material"], materials)):
+                self.ctx.warn(
+                    obj,
+                    "a checkerboard mask on a shape whose v clfarm turns: exact only for a whole-number to_uv v scale "
+                    "(clfarm's alpha masks take no offset); the mask's checks are shifted in v",
+                )
         for tag in ("medium", "sensor"):
             if obj.children_of(tag):
                 raise ImportRefused(f"{obj.children_of(tag)[0].label()}: a <{tag}> inside a shape is not supported")

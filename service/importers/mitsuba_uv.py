@@ -73,11 +73,25 @@ def has_checkerboard(material) -> bool:
     return False
 
 
+def inexact_mask(material) -> bool:
+    """Whether the material has a checkerboard opacity that a turned v cannot read exactly (s_v not whole)."""
+    if isinstance(material, dict):
+        mask = material.get("opacity")
+        if isinstance(mask, dict) and mask.get("type") == "checkerboard" and float(mask.get("scale", [1.0, 1.0])[1]) % 1.0 != 0.0:
+            return True
+        return any(inexact_mask(v) for v in material.values())
+    return False
+
+
 def _turn_in_place(node) -> None:
     if isinstance(node, dict):
         for key, value in node.items():
             if isinstance(value, dict) and value.get("type") == "checkerboard":
                 node[key] = turned_checkerboard(value)
+                if key == "opacity":
+                    # an alpha mask takes no offset: without it the lookup is s_v·v′ where the turn wants
+                    # s_v·v′ − s_v, the same checks where s_v is a whole number (`inexact_mask`)
+                    del node[key]["offset"]
             else:
                 _turn_in_place(value)
     elif isinstance(node, list):
