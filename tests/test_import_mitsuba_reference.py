@@ -6,7 +6,8 @@ hold every plugin docs/import.md calls supported: sensors perspective (cornell_b
 glass, textured, wrap, normalmap), thinlens (rough), orthographic (ortho_envmap); rfilters box,
 tent, gaussian, mitchell (rough), catmullrom (ortho_envmap); shapes rectangle, cube, sphere,
 obj, ply, disk (disks: a checkerboard at its polar (u, v), an elliptic one-sided emitter turned
-by flip_normals; and a ply quad's float vertex colours as a mesh_attribute reflectance); BSDFs
+by flip_normals; and a ply quad's float vertex colours as a mesh_attribute reflectance; checkers: one
+checkerboard on an obj, a ply, a rectangle, a disk, and on shapes whose v a bitmap turns); BSDFs
 diffuse one- and two-sided, conductor (presets, eta/k, the default mirror),
 roughconductor, roughdielectric, thindielectric (rough), dielectric (glass), roughplastic
 (rough_plastic: linear and nonlinear, three roughnesses, a tinted coat, GGX; rough_plastic_beckmann:

@@ -14,11 +14,13 @@ integrator. This module places the rest:
 * ``hdrfilm`` width, height (768×576 by default), crop, rfilter,
   ``component_format`` float16 → half; sampler ``sample_count`` (default 4)
   → spp and ``seed``; ``independent`` stays independent, others are Sobol'.
-* shapes ``obj``/``ply`` (the file copied beside the scene), ``rectangle``
+* shapes ``obj``/``ply`` (the file copied beside the scene; a ply with a bitmap: rewritten with v turned,
+  `mitsuba_uv.turned_ply`), ``rectangle``
   (the same [−1, 1]² in z = 0 as clfarm's; a textured one becomes a two-triangle
   mesh with Mitsuba's (u, v) for its bitmap), ``cube`` (box [−1, 1]³),
   ``sphere`` (center, radius), ``disk`` (clfarm's exact disk: the same unit disk and polar (u, v); with a
-  bitmap mirrored in its own y, v → 1 − v, for the bitmap's turned rows), each
+  bitmap mirrored in its own y, v → 1 − v, for the bitmap's turned rows; `mitsuba_uv` says which shapes
+  hold a turned v, and their checkerboards read a turned copy of the material), each
   with ``to_world`` as a matrix step and ``flip_normals``; the shape's BSDF
   (a shape without one gets Mitsuba's default: one-sided diffuse 0.5, black on an emitter) and an
   ``area`` emitter as the shape's one-sided ``emission``.

@@ -9,7 +9,8 @@ material: F = 1), ``dielectric``, ``roughdielectric`` and ``thindielectric``
 (the flag, or the ``two_sided`` wrapper of rough_conductor / rough_plastic /
 plastic), textures ``bitmap``
 (``wrap_mode`` → ``wrap``; to_uv's scale and translation → ``scale``, ``offset``)
-and ``checkerboard`` (Mitsuba's checkerboard is 2×2 checks of the unit square), ``mesh_attribute``
+and ``checkerboard`` (Mitsuba's checkerboard is 2×2 checks of the unit square, written for Mitsuba's v;
+`mitsuba_uv` turns it for the shapes whose v clfarm holds as 1 − v), ``mesh_attribute``
 ``vertex_color`` as a diffuse reflectance (a PLY's vertex colours: `VERTEX_COLOR`),
 the filters ``box``, ``tent``, ``gaussian`` (radius 4σ), ``mitchell``,
 ``catmullrom`` (Mitchell B=0, C=0.5).
