@@ -1,10 +1,10 @@
 """Which (u, v) an imported Mitsuba shape holds, and turning a checkerboard to it.
 
 clfarm keeps a mesh file's texture coordinates as the file has them; Mitsuba's
-loaders do not all do so. Measured with Mitsuba 3.9.1 (``si.uv`` at a ray hit)
-and read in its sources:
+loaders do not all do so. Measured with Mitsuba 3.9.1 (``si.uv`` at a ray hit
+on a quad whose file uvs are (0.1..0.9, 0.2..0.7)):
 
-* ``obj``: Mitsuba reads ``vt u v`` as (u, 1 − v) (src/shapes/obj.cpp), clfarm as
+* ``obj``: Mitsuba reads ``vt u v`` as (u, 1 − v), clfarm as
   (u, v): clfarm's v′ = 1 − v.
 * ``ply``: both take the file's (u, v): the same. With a bitmap it is replaced by
   `turned_ply`, the same mesh with v′ = 1 − v, so that the bitmap's rows land right.
