@@ -165,11 +165,11 @@ def test_a_refined_job_answers_its_new_spp_not_its_old_one(farm, alice, tmp_path
     first = rendered(farm, alice, scene)
     r = alice.post(f"/v1/jobs/{first}/refine", json={"add_spp": 2})
     assert r.status_code == 202 and r.json()["state"] == "running", r.text
-    assert submit(alice, scene).json()["id"] != first  # while it refines: no answer
-    assert wait_done(alice, first) == "done"
-    old = submit(alice, scene)
-    assert old.status_code == 201 and old.json()["cached"] is False and old.json()["id"] != first
-    wait_done(alice, old.json()["id"])
+    during = submit(alice, scene).json()["id"]
+    assert during != first  # while it refines: no answer, a job of its own
+    assert wait_done(alice, first) == "done" and wait_done(alice, during) == "done"
+    old = submit(alice, scene)  # the old scene's answer is that job, never the refined one
+    assert old.status_code == 200 and old.json()["cached"] is True and old.json()["id"] == during
     new = submit(alice, tiny_scene(spp=4, name="refined"))
     assert new.status_code == 200 and new.json()["cached"] is True and new.json()["id"] == first
     # Refined again, from the CLI (N: the new spp in all): the stored sums of [0, 4) and samples [4, 8).

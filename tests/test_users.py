@@ -142,6 +142,7 @@ MATRIX: dict[tuple[str, str], tuple] = {
     ("GET", "/v1/jobs/{job_id}/tiles/{tile}.exr"): CLIENT_ON_JOB,
     ("GET", "/v1/jobs/{job_id}/tiles/{tile}/log"): CLIENT_ON_JOB,
     ("PUT", "/v1/jobs/{job_id}/tiles/{tile}.exr"): WORKER_ONLY,
+    ("PUT", "/v1/jobs/{job_id}/tile-batch"): WORKER_ONLY,
     ("PUT", "/v1/jobs/{job_id}/photons/{pass_index}/{chunk}.npy"): WORKER_ONLY,
     ("GET", "/v1/jobs/{job_id}/photons/{pass_index}.npy"): READER_ON_OBJECT,
     ("GET", "/v1/jobs/{job_id}/events"): CLIENT_ON_JOB,

@@ -20,7 +20,8 @@ job's scene.
 * Uploads finished tiles from a background thread while the next one
   renders (one upload in flight), so the device does not wait on HTTP; up
   to ``upload_batch_tiles`` finished tiles of a job go in one request (a
-  tile waits at most ``upload_batch_seconds`` for others), since each HTTP
+  tile waits about ``upload_batch_seconds`` for others, then the lease thread
+  sends the batch even while the next tile renders), since each HTTP
   request costs more CPU than a small tile's handling. Each tile of a batch
   keeps its own lease until its upload is answered, and is answered on its
   own (a stale fence refuses that tile only); a worker killed with tiles
@@ -189,6 +190,7 @@ class Worker:
         self.pending: list[_Rendered] = []  # rendered, waiting to be uploaded (a batch being gathered)
         self.uploading: list[_InFlight] = []  # rendered, being uploaded
         self._upload_thread: threading.Thread | None = None
+        self._batch_lock = threading.Lock()  # pending and the start of an upload: the main and the lease thread
         self.device: Device | None = None
         self.interval = min(1.0, s.lease_seconds / 4)
         self.ring = _Ring()
@@ -331,6 +333,7 @@ class Worker:
                 # for their upload (which may take long while the API is down), those uploading.
                 for held in [*(r.cur for r in self.pending), *self.uploading]:
                     self._renew(held)
+                self._flush_stale_uploads()
             except (redis.RedisError, OSError) as e:
                 log.debug("lease thread: Redis unreachable (%s)", e)
             time.sleep(self.interval)
@@ -399,6 +402,9 @@ class Worker:
                 EXIT_TASK_TIMEOUT,
             )
             self._fail(cur, TaskTimeout(message), with_traceback=False, give_up_when_stopping=False)
+            with self._batch_lock:  # the finished tiles still waiting go before the exit
+                if self.pending and (self._upload_thread is None or not self._upload_thread.is_alive()):
+                    self._start_upload_locked()
             upload = self._upload_thread
             if upload is not None:
                 upload.join(timeout=max(1.0, self.settings.lease_seconds / 2))
@@ -532,20 +538,41 @@ class Worker:
         # Encode and upload in the background while the next task renders (one upload
         # at a time): the device does not idle for the HTTP round trip. The lease
         # thread keeps renewing the tasks waiting and uploading.
-        self.pending.append(_Rendered(cur, send, seconds, exr))
-        first = self.pending[0]
-        if (
-            exr is None
-            or len(self.pending) >= self.settings.upload_batch_tiles
-            or time.monotonic() - first.at >= self.settings.upload_batch_seconds
-        ):
+        with self._batch_lock:
+            self.pending.append(_Rendered(cur, send, seconds, exr))
+            first = self.pending[0]
+            full = (
+                exr is None
+                or len(self.pending) >= self.settings.upload_batch_tiles
+                or time.monotonic() - first.at >= self.settings.upload_batch_seconds
+            )
+        if full:
             self.flush_uploads()
 
     def flush_uploads(self) -> None:
         """Start the upload of the tasks waiting (after the upload in flight ends), in one request where they are tiles."""
-        if not self.pending:
-            return
-        self._join_upload()  # the waiting tasks keep their leases meanwhile
+        while True:
+            self._join_upload()  # the waiting tasks keep their leases meanwhile
+            with self._batch_lock:
+                if not self.pending:
+                    return  # none, or the lease thread sent them meanwhile
+                if self._upload_thread is None or not self._upload_thread.is_alive():
+                    self._start_upload_locked()
+                    return
+
+    def _flush_stale_uploads(self) -> None:
+        """From the lease thread: a batch whose first tile has waited ``upload_batch_seconds`` goes now, also while the
+        next tile renders (a long or hung render must not hold finished tiles back); not while an upload is in flight
+        (the lease thread never waits for one: the next tick tries again)."""
+        with self._batch_lock:
+            if not self.pending or time.monotonic() - self.pending[0].at < self.settings.upload_batch_seconds:
+                return
+            if self._upload_thread is not None and self._upload_thread.is_alive():
+                return
+            self._start_upload_locked()
+
+    def _start_upload_locked(self) -> None:
+        """The waiting tasks become one upload, in a thread of its own (the caller holds _batch_lock; none in flight)."""
         batch = list(self.pending)
         self.uploading = [r.cur for r in batch]
         self.pending = []
@@ -665,9 +692,9 @@ class Worker:
         self._join_upload()
 
     def _join_upload(self) -> None:
-        if self._upload_thread is not None:
-            self._upload_thread.join()
-            self._upload_thread = None
+        upload = self._upload_thread  # kept (not reset): the lease thread may start the next one meanwhile
+        if upload is not None:
+            upload.join()
 
     def _upload_batch(self, batch: list[_Rendered]) -> None:
         try:
