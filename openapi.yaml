@@ -6644,13 +6644,6 @@ components:
           minimum: 0.0
           title: Alpha Cutoff
           type: number
-        type:
-          const: plastic
-          default: plastic
-          description: '`plastic`: a Lambertian base under a smooth dielectric coat (Mitsuba 3''s plastic): the coat''s Fresnel
-            reflection (a delta lobe) plus the base seen through the coat; one-sided (wrap it in two_sided)'
-          title: Type
-          type: string
         diffuse_reflectance:
           default:
           - 0.5
@@ -6751,10 +6744,18 @@ components:
           title: Ext Ior
         nonlinear:
           default: false
-          description: 'true: the base-coat interreflections as the physical series rho / (1 - F_dr rho) (saturates colours;
-            per texel for a texture); false (Mitsuba''s default): rho / (1 - F_dr), linear in the albedo'
+          description: 'true: the base-coat interreflections as the physical series rho / (1 - R_int rho) (saturates colours;
+            per texel for a texture); false (Mitsuba''s default): rho / (1 - R_int), linear in the albedo (R_int: the coat''s
+            reflectance of diffuse light from inside)'
           title: Nonlinear
           type: boolean
+        type:
+          const: plastic
+          default: plastic
+          description: '`plastic`: a Lambertian base under a smooth dielectric coat (Mitsuba 3''s plastic): the coat''s Fresnel
+            reflection (a delta lobe) plus the base seen through the coat; one-sided (wrap it in two_sided)'
+          title: Type
+          type: string
       title: Plastic
       type: object
     PointLight:
@@ -7692,6 +7693,111 @@ components:
           minimum: 0.0
           title: Alpha Cutoff
           type: number
+        diffuse_reflectance:
+          default:
+          - 0.5
+          - 0.5
+          - 0.5
+          description: linear-RGB albedo of the base, or a texture
+          oneOf:
+          - anyOf:
+            - items:
+                type: number
+              maxItems: 3
+              minItems: 3
+              type: array
+            - maximum: 1
+              minimum: 0
+              type: number
+            - additionalProperties: false
+              properties:
+                spectrum:
+                  description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                  items:
+                    items:
+                      type: number
+                    maxItems: 2
+                    minItems: 2
+                    type: array
+                  minItems: 2
+                  type: array
+              required:
+              - spectrum
+              type: object
+          - discriminator:
+              mapping:
+                checkerboard: '#/components/schemas/CheckerTexture'
+                image: '#/components/schemas/ImageTexture'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/ImageTexture'
+            - $ref: '#/components/schemas/CheckerTexture'
+          title: Diffuse Reflectance
+        specular_reflectance:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - maximum: 1
+            minimum: 0
+            type: number
+          - additionalProperties: false
+            properties:
+              spectrum:
+                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
+                items:
+                  items:
+                    type: number
+                  maxItems: 2
+                  minItems: 2
+                  type: array
+                minItems: 2
+                type: array
+            required:
+            - spectrum
+            type: object
+          default:
+          - 1.0
+          - 1.0
+          - 1.0
+          description: linear-RGB factor on the coat's reflection (1 for a physical coat)
+          title: Specular Reflectance
+        ior:
+          anyOf:
+          - exclusiveMinimum: 1.0
+            maximum: 10.0
+            type: number
+          - type: 'null'
+          default: null
+          description: the coat's index of refraction, exterior 1 (default 1.49)
+          title: Ior
+        int_ior:
+          anyOf:
+          - maximum: 10.0
+            minimum: 1.0
+            type: number
+          - type: 'null'
+          default: null
+          description: the coat's index (Mitsuba's int_ior), instead of `ior`
+          title: Int Ior
+        ext_ior:
+          anyOf:
+          - maximum: 10.0
+            minimum: 1.0
+            type: number
+          - type: 'null'
+          default: null
+          description: the exterior index (Mitsuba's ext_ior; default 1)
+          title: Ext Ior
+        nonlinear:
+          default: false
+          description: 'true: the base-coat interreflections as the physical series rho / (1 - R_int rho) (saturates colours;
+            per texel for a texture); false (Mitsuba''s default): rho / (1 - R_int), linear in the albedo (R_int: the coat''s
+            reflectance of diffuse light from inside)'
+          title: Nonlinear
+          type: boolean
         distribution:
           default: ggx
           description: 'the microfacet distribution: `ggx` (Trowbridge-Reitz, long tails) or `beckmann` (Gaussian slopes;
@@ -7768,110 +7874,6 @@ components:
             anisotropic: the coat''s table is the isotropic one of alpha sqrt(alpha_u alpha_v))'
           title: Type
           type: string
-        diffuse_reflectance:
-          default:
-          - 0.5
-          - 0.5
-          - 0.5
-          description: linear-RGB albedo of the base, or a texture
-          oneOf:
-          - anyOf:
-            - items:
-                type: number
-              maxItems: 3
-              minItems: 3
-              type: array
-            - maximum: 1
-              minimum: 0
-              type: number
-            - additionalProperties: false
-              properties:
-                spectrum:
-                  description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
-                  items:
-                    items:
-                      type: number
-                    maxItems: 2
-                    minItems: 2
-                    type: array
-                  minItems: 2
-                  type: array
-              required:
-              - spectrum
-              type: object
-          - discriminator:
-              mapping:
-                checkerboard: '#/components/schemas/CheckerTexture'
-                image: '#/components/schemas/ImageTexture'
-              propertyName: type
-            oneOf:
-            - $ref: '#/components/schemas/ImageTexture'
-            - $ref: '#/components/schemas/CheckerTexture'
-          title: Diffuse Reflectance
-        specular_reflectance:
-          anyOf:
-          - items:
-              type: number
-            maxItems: 3
-            minItems: 3
-            type: array
-          - maximum: 1
-            minimum: 0
-            type: number
-          - additionalProperties: false
-            properties:
-              spectrum:
-                description: '[wavelength nm, value] pairs, wavelengths increasing within 300–1000 nm'
-                items:
-                  items:
-                    type: number
-                  maxItems: 2
-                  minItems: 2
-                  type: array
-                minItems: 2
-                type: array
-            required:
-            - spectrum
-            type: object
-          default:
-          - 1.0
-          - 1.0
-          - 1.0
-          description: linear-RGB factor on the coat's reflection
-          title: Specular Reflectance
-        ior:
-          anyOf:
-          - exclusiveMinimum: 1.0
-            maximum: 10.0
-            type: number
-          - type: 'null'
-          default: null
-          description: the coat's index of refraction, exterior 1 (default 1.49)
-          title: Ior
-        int_ior:
-          anyOf:
-          - maximum: 10.0
-            minimum: 1.0
-            type: number
-          - type: 'null'
-          default: null
-          description: the coat's index (Mitsuba's int_ior), instead of `ior`
-          title: Int Ior
-        ext_ior:
-          anyOf:
-          - maximum: 10.0
-            minimum: 1.0
-            type: number
-          - type: 'null'
-          default: null
-          description: the exterior index (Mitsuba's ext_ior; default 1)
-          title: Ext Ior
-        nonlinear:
-          default: false
-          description: 'true: the base-coat interreflections as the physical series rho / (1 - R_int rho) (saturates colours);
-            false (Mitsuba''s default): rho / (1 - R_int), linear in the albedo (R_int: the coat''s reflectance from inside)'
-          title: Nonlinear
-          type: boolean
       title: RoughPlastic
       type: object
     Scale:

@@ -155,13 +155,19 @@ def _incident(mu: np.ndarray) -> np.ndarray:
     return np.stack([np.sqrt(1.0 - mu**2), np.zeros_like(mu), mu], -1)[:, None, :]
 
 
-def rough_reflectance(distribution: str, mu: np.ndarray, alpha: float, eta: float) -> np.ndarray:
-    """r(μ): the rough interface's single-scattering directional reflectance at the cosines mu (Mitsuba's eval_reflectance)."""
-    alpha = max(alpha, ALPHA_MIN)
+def _quadrature_normals(distribution: str, mu: np.ndarray, alpha: float, eta: float):
+    """(wi, m, wi·m, weights): the incident directions at the cosines mu and, for each, the visible normals at the
+    quadrature grid's nodes (Mitsuba's eval_reflectance / eval_transmittance sample the normals so)."""
     nodes, weights = _grid(eta)
     wi = _incident(np.asarray(mu, np.float64))
     m = sample_visible_normal(distribution, np.broadcast_to(wi, (len(mu), len(nodes), 3)), nodes[None], alpha)
-    c = np.sum(wi * m, -1)
+    return wi, m, np.sum(wi * m, -1), weights
+
+
+def rough_reflectance(distribution: str, mu: np.ndarray, alpha: float, eta: float) -> np.ndarray:
+    """r(μ): the rough interface's single-scattering directional reflectance at the cosines mu (Mitsuba's eval_reflectance)."""
+    alpha = max(alpha, ALPHA_MIN)
+    wi, m, c, weights = _quadrature_normals(distribution, mu, alpha, eta)
     wo = 2.0 * c[..., None] * m - wi
     f, _, _ = fresnel(c, eta)
     g = smith_G1(distribution, wo, m, alpha) * f
@@ -172,10 +178,7 @@ def rough_reflectance(distribution: str, mu: np.ndarray, alpha: float, eta: floa
 def rough_transmittance(distribution: str, mu: np.ndarray, alpha: float, eta: float) -> np.ndarray:
     """t(μ): the rough interface's single-scattering directional transmittance at the cosines mu (Mitsuba's eval_transmittance)."""
     alpha = max(alpha, ALPHA_MIN)
-    nodes, weights = _grid(eta)
-    wi = _incident(np.asarray(mu, np.float64))
-    m = sample_visible_normal(distribution, np.broadcast_to(wi, (len(mu), len(nodes), 3)), nodes[None], alpha)
-    c = np.sum(wi * m, -1)
+    wi, m, c, weights = _quadrature_normals(distribution, mu, alpha, eta)
     f, cos_t, eta_ti = fresnel(c, eta)
     wt = m * (c * eta_ti + cos_t)[..., None] - wi * eta_ti[..., None]
     g = smith_G1(distribution, wt, m, alpha) * (1.0 - f)

@@ -393,51 +393,9 @@ class ThinDielectric(SurfaceMaps):
         return _ior_pair(self.ior, self.int_ior, self.ext_ior)
 
 
-class RoughPlastic(MicrofacetRoughness):
-    type: Literal["rough_plastic"] = Field(
-        default="rough_plastic",
-        description="`rough_plastic`: a Lambertian base under a rough dielectric coat, Mitsuba 3's roughplastic: the base is lit "
-        "through the rough coat's transmittance, tabulated over the angle, and its interreflections take the coat's internal "
-        "reflectance (with a roughness_texture: the smooth coat's Fresnel transmittance and diffuse reflectance; anisotropic: "
-        "the coat's table is the isotropic one of alpha sqrt(alpha_u alpha_v))",
-    )
-    diffuse_reflectance: Reflectance = Field(default=(0.5, 0.5, 0.5), description="linear-RGB albedo of the base, or a texture")
-    specular_reflectance: Albedo = Field(default=(1.0, 1.0, 1.0), description="linear-RGB factor on the coat's reflection")
-    ior: float | None = Field(default=None, gt=1.0, le=10.0, description="the coat's index of refraction, exterior 1 (default 1.49)")
-    int_ior: float | None = Field(default=None, ge=1.0, le=10.0, description="the coat's index (Mitsuba's int_ior), instead of `ior`")
-    ext_ior: float | None = Field(default=None, ge=1.0, le=10.0, description="the exterior index (Mitsuba's ext_ior; default 1)")
-    nonlinear: bool = Field(
-        default=False,
-        description="true: the base-coat interreflections as the physical series rho / (1 - R_int rho) (saturates colours); "
-        "false (Mitsuba's default): rho / (1 - R_int), linear in the albedo (R_int: the coat's reflectance from inside)",
-    )
+class PlasticCoat(SurfaceMaps):
+    """What plastic and rough_plastic share: a Lambertian base under a dielectric coat."""
 
-    @model_validator(mode="after")
-    def _eta(self) -> RoughPlastic:
-        self.eta()
-        return self
-
-    def eta(self) -> float:
-        """coat / exterior index (Mitsuba's default 1.49 / 1.000277 is 1.49 here: the exterior is vacuum)."""
-        return _coat_eta(self.ior, self.int_ior, self.ext_ior)
-
-    def textures(self) -> dict[str, Texture]:
-        return {} if isinstance(self.diffuse_reflectance, tuple) else {"diffuse_reflectance": self.diffuse_reflectance}
-
-
-def _coat_eta(ior: float | None, int_ior: float | None, ext_ior: float | None) -> float:
-    """A plastic coat's index over the exterior's: the default coat is 1.49 (polypropylene, Mitsuba's)."""
-    if ior is None and int_ior is None:
-        return 1.49 / (1.0 if ext_ior is None else ext_ior)
-    return _ior_pair(ior, int_ior, ext_ior)
-
-
-class Plastic(SurfaceMaps):
-    type: Literal["plastic"] = Field(
-        default="plastic",
-        description="`plastic`: a Lambertian base under a smooth dielectric coat (Mitsuba 3's plastic): the coat's Fresnel "
-        "reflection (a delta lobe) plus the base seen through the coat; one-sided (wrap it in two_sided)",
-    )
     diffuse_reflectance: Reflectance = Field(default=(0.5, 0.5, 0.5), description="linear-RGB albedo of the base, or a texture")
     specular_reflectance: Albedo = Field(
         default=(1.0, 1.0, 1.0), description="linear-RGB factor on the coat's reflection (1 for a physical coat)"
@@ -447,12 +405,13 @@ class Plastic(SurfaceMaps):
     ext_ior: float | None = Field(default=None, ge=1.0, le=10.0, description="the exterior index (Mitsuba's ext_ior; default 1)")
     nonlinear: bool = Field(
         default=False,
-        description="true: the base-coat interreflections as the physical series rho / (1 - F_dr rho) (saturates colours; "
-        "per texel for a texture); false (Mitsuba's default): rho / (1 - F_dr), linear in the albedo",
+        description="true: the base-coat interreflections as the physical series rho / (1 - R_int rho) (saturates colours; "
+        "per texel for a texture); false (Mitsuba's default): rho / (1 - R_int), linear in the albedo (R_int: the coat's "
+        "reflectance of diffuse light from inside)",
     )
 
     @model_validator(mode="after")
-    def _eta(self) -> Plastic:
+    def _eta(self) -> PlasticCoat:
         self.eta()
         return self
 
@@ -462,6 +421,31 @@ class Plastic(SurfaceMaps):
 
     def textures(self) -> dict[str, Texture]:
         return {} if isinstance(self.diffuse_reflectance, tuple) else {"diffuse_reflectance": self.diffuse_reflectance}
+
+
+class RoughPlastic(MicrofacetRoughness, PlasticCoat):
+    type: Literal["rough_plastic"] = Field(
+        default="rough_plastic",
+        description="`rough_plastic`: a Lambertian base under a rough dielectric coat, Mitsuba 3's roughplastic: the base is lit "
+        "through the rough coat's transmittance, tabulated over the angle, and its interreflections take the coat's internal "
+        "reflectance (with a roughness_texture: the smooth coat's Fresnel transmittance and diffuse reflectance; anisotropic: "
+        "the coat's table is the isotropic one of alpha sqrt(alpha_u alpha_v))",
+    )
+
+
+def _coat_eta(ior: float | None, int_ior: float | None, ext_ior: float | None) -> float:
+    """A plastic coat's index over the exterior's: the default coat is 1.49 (polypropylene, Mitsuba's)."""
+    if ior is None and int_ior is None:
+        return 1.49 / (1.0 if ext_ior is None else ext_ior)
+    return _ior_pair(ior, int_ior, ext_ior)
+
+
+class Plastic(PlasticCoat):
+    type: Literal["plastic"] = Field(
+        default="plastic",
+        description="`plastic`: a Lambertian base under a smooth dielectric coat (Mitsuba 3's plastic): the coat's Fresnel "
+        "reflection (a delta lobe) plus the base seen through the coat; one-sided (wrap it in two_sided)",
+    )
 
 
 class GltfPbr(SurfaceMaps):
