@@ -319,12 +319,36 @@ def _clfarm_checker(tex: dict, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.where((x == y)[:, None], np.asarray(tex["color0"]), np.asarray(tex["color1"]))
 
 
+def _mitsuba_checker(u, v, colors, scale, translate) -> np.ndarray:
+    """Mitsuba 3's checkerboard under to_uv = translate · scale, at (u, v): Mitsuba's own evaluation where it is
+    installed, else its formula (src/textures/checkerboard.cpp: color0 where frac(x) > 1/2 and frac(y) > 1/2 agree)."""
+    try:
+        import mitsuba as mi
+    except ImportError:
+        x, y = scale[0] * u + translate[0], scale[1] * v + translate[1]
+        same = (x - np.floor(x) > 0.5) == (y - np.floor(y) > 0.5)
+        return np.where(same[:, None], np.asarray(colors[0]), np.asarray(colors[1]))
+    mi.set_variant("scalar_rgb")
+    tex = mi.load_dict(
+        {
+            "type": "checkerboard",
+            "color0": {"type": "rgb", "value": colors[0]},
+            "color1": {"type": "rgb", "value": colors[1]},
+            "to_uv": mi.ScalarTransform4f().translate([translate[0], translate[1], 0.0])
+            @ mi.ScalarTransform4f().scale([scale[0], scale[1], 1.0]),
+        }
+    )
+    out = []
+    for a, b in zip(u, v, strict=True):
+        si = mi.SurfaceInteraction3f()
+        si.uv = mi.Point2f(a, b)
+        out.append(list(tex.eval(si)))
+    return np.asarray(out)
+
+
 def test_a_shared_checkerboard_is_turned_for_the_obj_only(tmp_path):
     """Mitsuba reads an OBJ's vt as (u, 1 - v) and a PLY's uvs as they are; clfarm keeps both files' v. The OBJ gets
     a turned copy of the shared material, whose lookups at clfarm's v equal Mitsuba's own checkerboard at its v."""
-    import mitsuba as mi
-
-    mi.set_variant("scalar_rgb")
     for name in ("uvquad.obj", "uvquad.ply"):
         (tmp_path / name).write_bytes((DATA / "mitsuba" / "meshes" / name).read_bytes())
     checker = (
@@ -339,22 +363,9 @@ def test_a_shared_checkerboard_is_turned_for_the_obj_only(tmp_path):
     validate_scene(s)
     assert [shape["material"] for shape in s["shapes"]] == ["c-v-turned", "c", "c"]
     plain, turned = s["materials"]["c"]["reflectance"], s["materials"]["c-v-turned"]["reflectance"]
-    tex = mi.load_dict(
-        {
-            "type": "checkerboard",
-            "color0": {"type": "rgb", "value": [0.9, 0.6, 0.1]},
-            "color1": {"type": "rgb", "value": [0.1, 0.3, 0.8]},
-            "to_uv": mi.ScalarTransform4f().translate([0.15, -0.4, 0.0]) @ mi.ScalarTransform4f().scale([1.3, 2.7, 1.0]),
-        }
-    )
     rng = np.random.default_rng(1)
     u, v = rng.uniform(-0.5, 1.5, 400), rng.uniform(-0.5, 1.5, 400)
-    theirs = []
-    for a, b in zip(u, v, strict=True):
-        si = mi.SurfaceInteraction3f()
-        si.uv = mi.Point2f(a, b)
-        theirs.append(list(tex.eval(si)))
-    theirs_arr = np.asarray(theirs)
+    theirs_arr = _mitsuba_checker(u, v, ([0.9, 0.6, 0.1], [0.1, 0.3, 0.8]), (1.3, 2.7), (0.15, -0.4))
     np.testing.assert_allclose(_clfarm_checker(plain, u, v), theirs_arr, atol=1e-6)  # the PLY's and the rectangle's v
     np.testing.assert_allclose(_clfarm_checker(turned, u, 1.0 - v), theirs_arr, atol=1e-6)  # the OBJ's v' = 1 - v
     assert not np.allclose(_clfarm_checker(plain, u, 1.0 - v), theirs_arr)  # the untouched material on the OBJ: wrong
