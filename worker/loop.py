@@ -527,10 +527,16 @@ class Worker:
                 self._give_back(cur)
             return
         except Exception as e:  # the task failed; the queue decides between retry and failing the job
-            if mine:
-                self._fail(cur, e)
-            else:
+            if not mine:
                 self._after_hung(cur)
+            elif self.stopping.is_set():
+                # A failure while the worker stops is no verdict on the task: a signal mid-build was seen to
+                # fail PoCL's program build (its cache file's rename). Handed on uncharged, as a stop does;
+                # a task that really fails fails again on the next worker, and is charged there.
+                log.warning("job %s %s: %s: %s while stopping; released, not charged", task.job, task.name, type(e).__name__, e)
+                self._give_back(cur)
+            else:
+                self._fail(cur, e)
             return
         if not mine:
             self._after_hung(cur)
