@@ -43,7 +43,7 @@ def moving_scene(rng, n_static=400, n_moving=300):
     rot[:, 2, 2] = 1
     centre = v0.mean(axis=1, keepdims=True)
     v1 = np.einsum("kij,kvj->kvi", rot, v0 - centre) + centre + rng.uniform(-1.5, 1.5, (n_moving, 1, 3))
-    return tris, MovingTriangles(index.astype(np.int64), v0, v1)
+    return tris, MovingTriangles.two_steps(index.astype(np.int64), v0, v1)
 
 
 def test_bounds_hold_every_moving_triangle_at_both_ends():

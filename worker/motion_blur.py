@@ -1,27 +1,31 @@
 """Motion blur: what moves while the camera's shutter is open, as the device intersects it.
 
 A frame k with ``camera.shutter`` {open: a, close: b} (a < b) keeps its animation
-tracks (`service.scene.timeline.scene_at`); the scene is evaluated at the shutter's
-ends, k + a and k + b (`scene_at_time`), and a sphere whose transform differs there
-moves linearly between them: its centre and radius at a sample's time u ∈ [0, 1)
-over the shutter are interpolated on the device (kernels/geometry/ellipsoid_intersector.cl),
-and the BVH bounds it by the union of its boxes at both ends (exact for linear motion:
-bounds over the motion, as Embree's motion-blur BVHs). A sample's time comes from its
-own sampler key (kernels/integrators/path.cl: PATH_TIME_DIM), so tiled == untiled
-holds; everything that does not move is untouched, so a static scene renders the
-same bits with the shutter open or closed. A camera that moves over the shutter gives its
-look-at inputs at both ends (`camera_motion`); each sample rebuilds its frame at its own time
-(kernels/camera/camera_motion.cl). A triangle shape (mesh, rectangle, quad, box, any tessellated
-shape) whose transform differs between the shutter's ends moves its triangles rigidly with it: the
-frame's world triangles are carried to each end by the end's transform times the inverse of the
-frame's (`moving_triangles`), and each vertex moves linearly between its two ends on the device
-(kernels/geometry/moving_triangle_intersector.cl: linear motion blur, exact for a translation or a
-scale that change linearly, a rotation taken by its chord). What else might move over the shutter
-(ellipsoids, emitters) the contract refuses (`timeline.shutter_problems`).
+tracks (`service.scene.timeline.scene_at`). The host evaluates the animation at K
+evenly spaced **time steps** over the shutter, u_i = i / (K - 1) of it (`shutter_steps`;
+K from ``camera.shutter.steps``, or chosen per frame by `auto_steps` from how far the
+moving shapes' paths bend away from their chords), and what moves goes linearly from
+one step to the next: multi-segment linear motion blur, as Embree's. A moving sphere or
+triangle becomes K - 1 **segment** primitives of the BVH, each over the union of its
+boxes at its segment's two ends (much tighter than one box over the whole shutter) and
+with its time interval [u_i, u_{i+1}): a ray whose time is outside it skips the segment
+at once (kernels/geometry/ellipsoid_intersector.cl, moving_triangle_intersector.cl).
+A sample's time comes from its own sampler key (kernels/integrators/path.cl:
+PATH_TIME_DIM), so tiled == untiled holds; everything that does not move is untouched, so a
+static scene renders the same bits with the shutter open or closed, and K = 2 the same
+bits as the two-step motion blur before it. A camera that moves over the shutter gives
+its look-at inputs at the shutter's two ends only (`camera_motion`; kernels/camera/camera_motion.cl):
+the camera stays at two steps (docs/animation.md says why). A triangle shape (mesh,
+rectangle, quad, box, any tessellated shape) whose transform differs over the shutter
+moves its triangles rigidly with it: the frame's world triangles are carried to each step
+by the step's transform times the inverse of the frame's (`moving_triangles`). What else
+might move over the shutter (ellipsoids, emitters) the contract refuses
+(`timeline.shutter_problems`).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -29,76 +33,183 @@ import numpy as np
 from service.scene import Scene
 from service.scene.camera import Camera
 from service.scene.shapes import Sphere
-from service.scene.timeline import scene_at_time, shutter_open
+from service.scene.timeline import scene_at_time, shutter_open, targets_of, track_values
 
 from .bvh.ellipsoids import MovingSpheres
 from .bvh.moving_triangles import MovingTriangles
 
-Ends = tuple[Scene, Scene] | None
+# the default number of steps: the fewest for which every moving shape's path stays within CHORD_TOLERANCE of
+# its size from the chords between steps, at most AUTO_MAX_STEPS (an explicit camera.shutter.steps: up to 64)
+CHORD_TOLERANCE = 1e-3
+AUTO_MAX_STEPS = 16
+# the times at which `auto_steps` samples the moving shapes' paths over the shutter (for their curvature)
+PROBE_INTERVALS = 32
 
 
-def shutter_ends(scene: Scene) -> Ends:
-    """The frame's scene at its shutter's open and close (`scene_at_time`), or None when the shutter is closed or
-    nothing is animated. Each evaluation re-validates every animated object (a 100k-vertex mesh: ~0.1 s), so the
-    compile evaluates them once and hands them to `moving_spheres`, `moving_triangles` and `camera_motion`."""
+@dataclass
+class ShutterSteps:
+    """The frame's open shutter as the host evaluates it: ``times`` (K,) the steps' fractions u_i = i / (K - 1) of
+    the shutter; ``ends`` the whole scene at the shutter's open and close (the camera's two steps);
+    ``matrices`` {shape index: (K, 4, 4) its matrix at each step} for every shape that moves."""
+
+    times: np.ndarray
+    ends: tuple[Scene, Scene]
+    matrices: dict[int, np.ndarray]
+
+    def __len__(self) -> int:
+        return len(self.times)
+
+
+Ends = ShutterSteps | None
+
+
+def _shutter_times(scene: Scene, u: np.ndarray) -> np.ndarray:
+    """The scene's times (frames) of the fractions ``u`` of frame k's shutter."""
+    shutter = scene.camera.shutter
+    assert shutter is not None and scene.animation is not None
+    k = scene.animation.start
+    return k + shutter.open + np.asarray(u, np.float64) * (shutter.close - shutter.open)
+
+
+def _matrices_at(scene: Scene, moving: list[int], u: np.ndarray) -> dict[int, np.ndarray]:
+    """{shape index: (len(u), 4, 4) its matrix at the fractions ``u`` of the shutter} of the ``moving`` shapes. Only a
+    shape's transform moves it (`ShapeBase.matrix`: the composition of its transform), so its transform track's
+    values are its matrices (one matrix step each), without evaluating the rest of the scene."""
+    assert scene.animation is not None
+    targets, _ = targets_of(scene)
+    ts = _shutter_times(scene, u)
+    out: dict[int, np.ndarray] = {}
+    for track, target in zip(scene.animation.tracks, targets, strict=True):
+        if target.field == "transform" and len(target.owner) == 2 and target.owner[0] == "shapes" and target.owner[1] in moving:
+            out[target.owner[1]] = np.array([v[0]["matrix"] for v in track_values(track, ts)], np.float64)
+    return out
+
+
+def shutter_steps(scene: Scene, triangles: np.ndarray | None = None, shape_of_triangle: np.ndarray | None = None) -> Ends:
+    """The frame's shutter steps (`ShutterSteps`), or None when the shutter is closed or nothing is animated.
+    K is ``camera.shutter.steps`` or, unset, `auto_steps` (which reads the moving shapes' sizes: the frame's
+    ``triangles`` and the shape of each, ``shape_of_triangle``; without them it sizes triangle shapes as a unit).
+    The ends re-validate every animated object (a 100k-vertex mesh: ~0.1 s), once per compile."""
     if not shutter_open(scene) or scene.animation is None or not scene.animation.tracks:
         return None
     shutter = scene.camera.shutter
     assert shutter is not None
-    k = scene.animation.start
-    return scene_at_time(scene, k + shutter.open), scene_at_time(scene, k + shutter.close)
+    at_open, at_close = (scene_at_time(scene, t) for t in _shutter_times(scene, np.array([0.0, 1.0])))
+    moving = [
+        i for i, (s0, s1) in enumerate(zip(at_open.shapes, at_close.shapes, strict=True)) if not np.array_equal(s0.matrix(), s1.matrix())
+    ]
+    k = shutter.steps or auto_steps(scene, moving, triangles, shape_of_triangle)
+    u = np.linspace(0.0, 1.0, k)
+    matrices = _matrices_at(scene, moving, u)
+    for i in moving:  # the ends exactly as the scene gives them (a track's value and the validated shape agree)
+        if i not in matrices:
+            matrices[i] = np.zeros((k, 4, 4)) if k == 2 else _slow_matrices(scene, i, u)
+        matrices[i][0], matrices[i][-1] = at_open.shapes[i].matrix(), at_close.shapes[i].matrix()
+    return ShutterSteps(u, (at_open, at_close), matrices)
+
+
+def _slow_matrices(scene: Scene, i: int, u: np.ndarray) -> np.ndarray:
+    """Shape i's matrix at the fractions ``u``, by evaluating the whole scene (a transform animated otherwise than by
+    one track on the shape's ``transform``)."""
+    return np.array([scene_at_time(scene, float(t)).shapes[i].matrix() for t in _shutter_times(scene, u)])
+
+
+def shutter_ends(scene: Scene) -> Ends:
+    """`shutter_steps` without the frame's triangles (kept for callers that only need the ends)."""
+    return shutter_steps(scene)
+
+
+def _object_corners(scene: Scene, i: int, triangles: np.ndarray | None, owner: np.ndarray | None) -> tuple[np.ndarray, float] | None:
+    """(the 8 corners of shape i's box in its object space, the box's world diagonal at frame k), or None when the
+    shape has no triangles in the frame. A sphere: centre ± radius; a triangle shape: its frame's triangles' box
+    (without them: the unit cube)."""
+    shape = scene.shapes[i]
+    if isinstance(shape, Sphere):
+        lo, hi = np.asarray(shape.center) - shape.radius, np.asarray(shape.center) + shape.radius
+        corners = np.array([[(lo, hi)[b >> a & 1][a] for a in range(3)] for b in range(8)])
+        world = _affine(shape.matrix(), corners)
+        return corners, float(np.linalg.norm(world.max(0) - world.min(0)))
+    if triangles is None or owner is None:
+        lo, hi = -np.ones(3), np.ones(3)
+        world = _affine(shape.matrix(), np.array([[(lo, hi)[b >> a & 1][a] for a in range(3)] for b in range(8)]))
+        lo, hi = world.min(0), world.max(0)
+    else:
+        mine = np.asarray(triangles)[np.asarray(owner) == i].reshape(-1, 3)
+        if not len(mine):
+            return None
+        lo, hi = mine.min(0).astype(np.float64), mine.max(0).astype(np.float64)
+    world = np.array([[(lo, hi)[b >> a & 1][a] for a in range(3)] for b in range(8)])
+    return _affine(np.linalg.inv(shape.matrix()), world), float(np.linalg.norm(hi - lo))
+
+
+def auto_steps(scene: Scene, moving: list[int], triangles: np.ndarray | None = None, owner: np.ndarray | None = None) -> int:
+    """The fewest time steps K (2..AUTO_MAX_STEPS) for which the chords between them stay within CHORD_TOLERANCE of
+    each moving shape's size from its path. The chord of a path p(u) over a segment of length h is off by at most
+    h² max|p''| / 8, and the farthest point of a shape from its chord is a corner of its box (the error is affine in
+    the point), so K - 1 = ceil(sqrt(max|p''| / (8 tol size))) with p'' the second differences of the box's corners
+    sampled at PROBE_INTERVALS + 1 times: 2 for a translation or a linear scale, ~11 θ + 1 for a turn of θ radians."""
+    if not moving:
+        return 2
+    u = np.linspace(0.0, 1.0, PROBE_INTERVALS + 1)
+    matrices = _matrices_at(scene, moving, u)
+    need = 1
+    for i in moving:
+        box = _object_corners(scene, i, triangles, owner)
+        m = matrices.get(i)
+        if box is None or m is None:
+            continue
+        corners, size = box
+        path = np.einsum("kij,cj->kci", m[:, :3, :3], corners) + m[:, None, :3, 3]  # (times, corners, 3)
+        bend = np.linalg.norm(path[2:] - 2 * path[1:-1] + path[:-2], axis=2).max() * PROBE_INTERVALS**2
+        if size > 0 and bend > 0:
+            need = max(need, int(np.ceil(np.sqrt(bend / (8 * CHORD_TOLERANCE * size)) - 1e-9)))
+    return int(min(max(need + 1, 2), AUTO_MAX_STEPS))
 
 
 def _ends(scene: Scene, ends: Ends | Literal[False]) -> Ends:
     """``ends`` if given (False: not evaluated yet)."""
     if ends is False:
-        return shutter_ends(scene)
+        return shutter_steps(scene)
     return ends
 
 
 def moving_spheres(scene: Scene, ends: Ends | Literal[False] = False) -> MovingSpheres:
-    """The spheres of the scene (indices among its spheres, in shape order) that move while the shutter is open.
-    ``ends``: `shutter_ends(scene)` if already evaluated."""
-    both = _ends(scene, ends)
-    if both is None:
+    """The spheres of the scene (indices among its spheres, in shape order) that move while the shutter is open,
+    their centres and radii at every step. ``ends``: `shutter_steps(scene)` if already evaluated."""
+    steps = _ends(scene, ends)
+    if steps is None:
         return MovingSpheres.none()
-    at_open, at_close = both
-    index, c0, r0, c1, r1 = [], [], [], [], []
+    index, centres, radii = [], [], []
     n = 0
-    for s0, s1 in zip(at_open.shapes, at_close.shapes, strict=True):
-        if not isinstance(s0, Sphere) or not isinstance(s1, Sphere):
+    for si, shape in enumerate(scene.shapes):
+        if not isinstance(shape, Sphere):
             continue
-        if not np.array_equal(s0.matrix(), s1.matrix()):
-            (a, ra), (b, rb) = s0.world_center_radius(), s1.world_center_radius()
+        m = steps.matrices.get(si)
+        if m is not None:
             index.append(n)
-            c0.append(a)
-            r0.append(ra)
-            c1.append(b)
-            r1.append(rb)
+            centres.append(np.einsum("kij,j->ki", m[:, :3, :3], np.asarray(shape.center, np.float64)) + m[:, :3, 3])
+            radii.append(shape.radius * np.linalg.svd(m[:, :3, :3], compute_uv=False).max(axis=1))
         n += 1
     if not index:
         return MovingSpheres.none()
-    return MovingSpheres(np.asarray(index, np.int64), np.asarray(c0), np.asarray(r0), np.asarray(c1), np.asarray(r1))
+    return MovingSpheres(np.asarray(index, np.int64), np.stack(centres, 1), np.stack(radii, 1), np.asarray(steps.times, np.float64))
 
 
 def moving_triangles(
     scene: Scene, triangles: np.ndarray, shape_of_triangle: np.ndarray | None, ends: Ends | Literal[False] = False
 ) -> MovingTriangles:
     """The triangles (indices into the compiled frame's ``triangles``, whose shapes ``shape_of_triangle`` names)
-    whose shape's transform differs between the shutter's open and close, with their vertices at both ends: the
-    frame's world vertices carried by M_end M_frame^-1 (float64), so a tessellated or flipped shape moves exactly
-    the triangles the frame renders. ``ends``: `shutter_ends(scene)` if already evaluated."""
-    both = _ends(scene, ends) if shape_of_triangle is not None else None
-    if both is None or shape_of_triangle is None:
+    whose shape's transform changes over the shutter, with their vertices at every step: the frame's world
+    vertices carried by M_step M_frame^-1 (float64), so a tessellated or flipped shape moves exactly the triangles
+    the frame renders. ``ends``: `shutter_steps(scene)` if already evaluated."""
+    steps = _ends(scene, ends) if shape_of_triangle is not None else None
+    if steps is None or shape_of_triangle is None:
         return MovingTriangles.none()
-    at_open, at_close = both
     owner = np.asarray(shape_of_triangle)
-    index, v0, v1 = [], [], []
-    for si, (shape, s0, s1) in enumerate(zip(scene.shapes, at_open.shapes, at_close.shapes, strict=True)):
-        if isinstance(shape, Sphere):
-            continue
-        m0, m1 = s0.matrix(), s1.matrix()
-        if np.array_equal(m0, m1):
+    index, verts = [], []
+    for si, shape in enumerate(scene.shapes):
+        m = steps.matrices.get(si)
+        if isinstance(shape, Sphere) or m is None:
             continue
         mine = np.nonzero(owner == si)[0]
         if not len(mine):
@@ -106,11 +217,10 @@ def moving_triangles(
         to_frame = np.linalg.inv(shape.matrix())
         world = np.asarray(triangles, np.float64)[mine].reshape(-1, 3)
         index.append(mine)
-        v0.append(_affine(m0 @ to_frame, world).reshape(-1, 3, 3))
-        v1.append(_affine(m1 @ to_frame, world).reshape(-1, 3, 3))
+        verts.append(np.stack([_affine(mk @ to_frame, world).reshape(-1, 3, 3) for mk in m]))
     if not index:
         return MovingTriangles.none()
-    return MovingTriangles(np.concatenate(index).astype(np.int64), np.concatenate(v0), np.concatenate(v1))
+    return MovingTriangles(np.concatenate(index).astype(np.int64), np.concatenate(verts, axis=1), np.asarray(steps.times, np.float64))
 
 
 def _affine(m: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -135,13 +245,13 @@ def _camera_end(cam: Camera, aspect: float) -> dict[str, np.ndarray]:
 def camera_motion(scene: Scene, ends: Ends | Literal[False] = False) -> dict:
     """The camera's motion over the open shutter (CAMERA_PARAMS' cam_moving and its ends, by name without the
     ``cam_`` prefix): moving 0 and zero vectors when the shutter is closed or the camera holds still, so a
-    still camera runs the kernels' static camera path. ``ends``: `shutter_ends(scene)` if already evaluated."""
+    still camera runs the kernels' static camera path. ``ends``: `shutter_steps(scene)` if already evaluated (the camera takes its two ends)."""
     zero = np.zeros(4, np.float32)
     still = {"moving": np.int32(0), **{f"{v}{end}": zero for end in "01" for v in ("eye", "target", "uphint")}}
     both = _ends(scene, ends)
     if both is None:
         return still
-    c0, c1 = both[0].camera, both[1].camera
+    c0, c1 = both.ends[0].camera, both.ends[1].camera
     if c0.model_dump(exclude={"shutter"}) == c1.model_dump(exclude={"shutter"}):
         return still
     aspect = scene.film.width / scene.film.height

@@ -52,7 +52,7 @@ from .bvh.ellipsoids import Ellipsoids, MovingSpheres
 from .bvh.moving_triangles import MovingTriangles
 from .fresnel_diffuse import diffuse_fresnel_reflectance
 from .geometry import find_parallelograms
-from .motion_blur import Ends, camera_motion, moving_spheres, moving_triangles, shutter_ends
+from .motion_blur import Ends, camera_motion, moving_spheres, moving_triangles, shutter_steps
 from .rough_coat_transmittance import RES as ROUGH_COAT_RES
 from .rough_coat_transmittance import RoughCoat, rough_plastic_coat
 from .surface_maps import link_maps, maps_record, needs_tangents
@@ -705,7 +705,7 @@ def compile_scene(
         emissions_a[:, :3] = emissions
         emissions_a[:, 3] = emission_textures
 
-    ends = shutter_ends(scene)  # the scene at the shutter's open and close, once: motion blur's inputs
+    ends = shutter_steps(scene, triangles, owner)  # the scene at the shutter's time steps, once: motion blur's inputs
     moving = moving_spheres(scene, ends)
     if len(moving):  # their normals come with the hit (at the ray's time), as an ellipsoid's
         sphere_info_a[moving.index, 3] |= PRIM_FLAG_ELLIPSOID
@@ -947,7 +947,7 @@ def camera_vectors(scene: Scene, ends: Ends | Literal[False] = False) -> dict:
     frame (right and up scaled by aspect tan(fov_y/2) and tan(fov_y/2), forward unit) for
     perspective and thin-lens cameras, the film's half extents in world units for an
     orthographic one; its type code and lens (aperture radius, focus distance); its motion over
-    the shutter (``ends``: worker.motion_blur.shutter_ends(scene) if already evaluated)."""
+    the shutter (``ends``: worker.motion_blur.shutter_steps(scene) if already evaluated)."""
     cam, film = scene.camera, scene.film
     right, up, back = cam.basis()
     aspect = film.width / film.height

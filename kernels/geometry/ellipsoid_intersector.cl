@@ -13,10 +13,12 @@
 // marked radius < 0, whose tolbase row holds the record's offset from the packet.
 // Uniform spheres pay one test per packet for it (sph_packet_closest / _any).
 //
-// A sphere that moves while the shutter is open is a record lane too (MSP_* words, kind
-// LANE_MOVING_SPHERE): its centre and radius at the ray's time (BvhRay.time, [0, 1) over the
-// shutter) are interpolated linearly between the shutter's open and close, and its box in the
-// tree is the union of its boxes at both ends, which bounds it in between.
+// A sphere that moves while the shutter is open is K - 1 record lanes (MSP_* words, kind
+// LANE_MOVING_SPHERE), one per segment between the shutter's K time steps: a ray at time u
+// (BvhRay.time, [0, 1) over the shutter) outside the segment's [t_lo, t_hi) misses it at once;
+// inside, its centre and radius are interpolated linearly between the segment's two steps, and its
+// box in the tree is the union of its boxes at both, which bounds it in between. The record names
+// its sphere (the later segments are lanes appended to the sphere tree).
 //
 // A triangle that moves while the shutter is open is a record lane too (MTR_* words, kind
 // LANE_MOVING_TRIANGLE; geometry/moving_triangle_intersector.cl): its hit reports the triangle's
@@ -76,12 +78,15 @@ inline RT P##_hit(__global const float* restrict e, RT ox, RT oy, RT oz, RT dx, 
         *(nv) = (wz) >= 0.0f ? ey_ : (1.0f - ABS(ex_)) * sy_;                                                  \
     }
 
-// MOVING_SPHERE_TEST_DEFINE(P, RT, ABS, SQRT, MIN) defines P##_hit(record, ray, time, &nu, &nv): a sphere whose
-// centre and radius move linearly over the shutter (time in [0, 1): open to close), tested at the ray's time with
-// the sphere's own quadratic and rules; the outward normal octahedral in (nu, nv).
+// MOVING_SPHERE_TEST_DEFINE(P, RT, ABS, SQRT, MIN) defines P##_hit(record, ray, time, &nu, &nv): a segment of a
+// sphere whose centre and radius move linearly over it (time in [0, 1): the shutter's open to close), tested at the
+// ray's time with the sphere's own quadratic and rules; the outward normal octahedral in (nu, nv).
 #define MOVING_SPHERE_TEST_DEFINE(P, RT, ABS, SQRT, MIN)                                                       \
-inline RT P##_hit(__global const float* restrict e, RT ox, RT oy, RT oz, RT dx, RT dy, RT dz, RT time,         \
+inline RT P##_hit(__global const float* restrict e, RT ox, RT oy, RT oz, RT dx, RT dy, RT dz, RT ray_time,     \
                   RT* nu, RT* nv) {                                                                            \
+    /* the segment's own time (as a moving triangle's: geometry/moving_triangle_intersector.cl) */            \
+    const RT time = (ray_time - e[MSP_T_LO_ROW]) * e[MSP_T_INV_ROW];                                           \
+    const RT within = (ray_time >= e[MSP_T_LO_ROW]) & (ray_time < e[MSP_T_HI_ROW]) ? (RT)(1.0f) : (RT)(0.0f);  \
     const RT fx = ox - (e[MSP_C_X_ROW] + time * e[MSP_D_X_ROW]);                                               \
     const RT fy = oy - (e[MSP_C_Y_ROW] + time * e[MSP_D_Y_ROW]);                                               \
     const RT fz = oz - (e[MSP_C_Z_ROW] + time * e[MSP_D_Z_ROW]);                                               \
@@ -100,7 +105,7 @@ inline RT P##_hit(__global const float* restrict e, RT ox, RT oy, RT oz, RT dx, 
     const RT t0 = c0 / (qq == 0.0f ? (RT)(1.0f) : qq);                                                         \
     const RT t1 = qq * inva;                                                                                   \
     RT t = c0 > tol ? MIN(t0, t1) : (b < 0.0f ? t1 : (c0 < -tol ? t0 : (RT)(-1.0f)));                          \
-    t = (disc >= 0.0f) & (a > 0.0f) ? t : (RT)(-1.0f);                                                         \
+    t = (disc >= 0.0f) & (a > 0.0f) & (within > 0.0f) ? t : (RT)(-1.0f);                                      \
     const RT wx = fx + t * dx, wy = fy + t * dy, wz = fz + t * dz;                                             \
     ELL_OCTAHEDRAL(RT, ABS, wx, wy, wz, nu, nv);                                                               \
     return t;                                                                                                  \

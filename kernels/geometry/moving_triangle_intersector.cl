@@ -1,17 +1,20 @@
 // Ray–triangle intersection of a triangle that moves while the shutter is open.
 //
-// A moving triangle's vertices at the shutter's open and close are its two vertex sets; in
-// between each vertex moves linearly (linear motion blur, as Embree's and Mitsuba's): at the
-// ray's time u in [0, 1) the triangle is v0 + u dv0, e1 + u de1, e2 + u de2 (e1 = v1 - v0,
-// e2 = v2 - v0; their linear interpolation is the vertices'). That triangle is tested by the
+// A moving triangle's vertices at the shutter's K time steps are its K vertex sets; from one step to
+// the next each vertex moves linearly (multi-segment linear motion blur, as Embree's). Each of its
+// K - 1 segments is a record of its own with its time interval [t_lo, t_hi) over the shutter: a ray
+// whose time u is outside it misses the segment at once; inside, at the segment's own time
+// s = (u - t_lo) / (t_hi - t_lo) the triangle is v0 + s dv0, e1 + s de1, e2 + s de2 (e1 = v1 - v0,
+// e2 = v2 - v0 at the segment's first step; their linear interpolation is the vertices'). With K = 2
+// (t_lo 0, 1 / width 1) s is u itself, bit for bit. That triangle is tested by the
 // static triangles' Möller–Trumbore (geometry/triangle_intersector_moeller.cl) with the same
 // edge tolerance and degeneracy rule, so a moving closed mesh stays watertight as a still one.
 //
 // The triangle lives in the BVH's sphere tree, the tree of primitives with boxes of their own:
 // its lane in a sphere packet is a record lane (radius < 0, NaN centre, the record's offset in
 // the tolbase row; geometry/ellipsoid_intersector.cl dispatches on the record's kind word), its
-// box the union of its boxes at both ends, which holds every vertex in between (each is a convex
-// combination of its two ends), so the box is valid at every time of the shutter. The record
+// box the union of its boxes at the segment's two steps, which holds every vertex in between (each is a
+// convex combination of its two steps), so the box is valid at every time of the segment. The record
 // (MTR_* words, kernels/layout/bvh.py: MOVING_TRIANGLE) carries the triangle's id: a hit
 // reports it (prim >= 0) with its barycentrics (u, v), as a triangle of the triangle tree.
 #ifndef GEOMETRY_MOVING_TRIANGLE_INTERSECTOR_CL
@@ -24,8 +27,11 @@
 // of the hit (of v1 and v2). RT is the rays' type (float for one ray, lf for a packet of rays,
 // each lane with its own time), ABS its absolute value.
 #define MOVING_TRIANGLE_TEST_DEFINE(P, RT, ABS)                                                                 \
-inline RT P##_hit(__global const float* restrict e, RT ox, RT oy, RT oz, RT dx, RT dy, RT dz, RT time,           \
+inline RT P##_hit(__global const float* restrict e, RT ox, RT oy, RT oz, RT dx, RT dy, RT dz, RT ray_time,       \
                   RT* bu, RT* bv) {                                                                             \
+    /* the segment's own time: (u - t_lo) / (t_hi - t_lo); outside [t_lo, t_hi) the ray misses it */          \
+    const RT time = (ray_time - e[MTR_T_LO_ROW]) * e[MTR_T_INV_ROW];                                            \
+    const RT within = (ray_time >= e[MTR_T_LO_ROW]) & (ray_time < e[MTR_T_HI_ROW]) ? (RT)(1.0f) : (RT)(0.0f);   \
     const RT v0x = e[MTR_V0_X_ROW] + time * e[MTR_DV0_X_ROW];                                                   \
     const RT v0y = e[MTR_V0_Y_ROW] + time * e[MTR_DV0_Y_ROW];                                                   \
     const RT v0z = e[MTR_V0_Z_ROW] + time * e[MTR_DV0_Z_ROW];                                                   \
@@ -49,7 +55,7 @@ inline RT P##_hit(__global const float* restrict e, RT ox, RT oy, RT oz, RT dx, 
     const RT esc = ABS(e1x) + ABS(e1y) + ABS(e1z) + ABS(e2x) + ABS(e2y) + ABS(e2z);                             \
     const RT tol = (dsc * TRI_TOL * esc) * (ABS(sx) + ABS(sy) + ABS(sz) + esc);                                 \
     const RT ok = (uu >= -tol) & (vv >= -tol) & (uu + vv <= det + tol) & (det > (dsc * TRI_DET_EPS * esc) * esc) \
-                  & (tt > 0.0f) ? (RT)(1.0f) : (RT)(0.0f);                                                      \
+                  & (tt > 0.0f) & (within > 0.0f) ? (RT)(1.0f) : (RT)(0.0f);                                   \
     const RT inv = ok > 0.0f ? 1.0f / det : (RT)(0.0f);                                                         \
     *bu = uu * inv;                                                                                             \
     *bv = vv * inv;                                                                                             \
@@ -61,8 +67,12 @@ MOVING_TRIANGLE_TEST_DEFINE(mtr_ray, float, MTR_FABS)
 
 // The triangle id of a record lane's record e (a moving triangle's, prim >= 0), or, for the other
 // record kinds (spheres), the sphere's prim -(id + 1) of sphere packet lane `sphere_id`.
+// A moving sphere's record names its sphere (its later time segments are lanes of their own).
 inline int mtr_record_prim(__global const float* restrict e, int sphere_id) {
-    return e[MTR_KIND_ROW] == (float)LANE_MOVING_TRIANGLE ? as_int(e[MTR_ID_ROW]) : -sphere_id - 1;
+    const float kind = e[MTR_KIND_ROW];
+    return kind == (float)LANE_MOVING_TRIANGLE ? as_int(e[MTR_ID_ROW])
+           : kind == (float)LANE_MOVING_SPHERE ? -as_int(e[MSP_ID_ROW]) - 1
+                                               : -sphere_id - 1;
 }
 
 #endif

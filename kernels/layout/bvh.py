@@ -24,11 +24,12 @@
   the centre, the inverse of the 3x3 map A from the unit sphere (x = c + A u),
   row-major, and the tolerance base of the unit-sphere test in object space
   (kernels/geometry/ellipsoid_intersector.cl; worker/bvh/ellipsoids.py).
-  A sphere that moves while the shutter is open is such a lane too, with a
+  A segment of a sphere that moves while the shutter is open (one of K - 1 over
+  the shutter's K time steps, worker/motion_blur.py) is such a lane too, with a
   `MOVING_SPHERE` record (the record's word 15 says which), and so is a
-  triangle that moves while the shutter is open: the sphere tree is the tree of
-  primitives with boxes of their own, and a moving triangle is a lane of it over
-  the union of its boxes at the shutter's ends, with a `MOVING_TRIANGLE` record
+  segment of a triangle that moves while the shutter is open: the sphere tree is the tree of
+  primitives with boxes of their own, and a moving triangle's segment is a lane of it over
+  the union of its boxes at the segment's two steps, with a `MOVING_TRIANGLE` record
   (24 words; kernels/geometry/moving_triangle_intersector.cl). Its hit reports the
   triangle (prim >= 0, barycentric u, v) as the triangle tree's do. A disk is a record lane
   too (`DISK`, kind LANE_DISK; kernels/geometry/disk_intersector.cl; worker/bvh/disks.py):
@@ -68,19 +69,21 @@ ELLIPSOID = Rows(
 )
 MOVING_SPHERE = Rows(
     "MSP",
-    ("c_x", "c_y", "c_z", "d_x", "d_y", "d_z", "r0", "r1", "tolbase", "pad0", "pad1", "pad2", "pad3", "pad4", "pad5", "kind"),
-    doc="one moving sphere's record (words): centre at shutter open, its displacement to shutter close, the radii at "
-    "open and close (linear in between), tolerance base, kind LANE_MOVING_SPHERE",
+    ("c_x", "c_y", "c_z", "d_x", "d_y", "d_z", "r0", "r1", "tolbase", "t_lo", "t_hi", "t_inv", "id", "pad0", "pad1", "kind"),
+    doc="one moving sphere segment's record (words): centre at the segment's first time step, its displacement to "
+    "its second, the radii at both (linear in between), tolerance base, the segment's time interval [t_lo, t_hi) "
+    "over the shutter and 1 / its width, the sphere's index (int bits), kind LANE_MOVING_SPHERE",
 )
 MOVING_TRIANGLE = Rows(
     "MTR",
     (
         *("v0_x", "v0_y", "v0_z", "e1_x", "e1_y", "e1_z", "e2_x", "e2_y", "e2_z"),
         *("dv0_x", "dv0_y", "dv0_z", "de1_x", "de1_y", "de1_z", "kind"),
-        *("de2_x", "de2_y", "de2_z", "id", "pad0", "pad1", "pad2", "pad3"),
+        *("de2_x", "de2_y", "de2_z", "id", "t_lo", "t_hi", "t_inv", "pad0"),
     ),
-    doc="one moving triangle's record (words): v0, e1 = v1 - v0, e2 = v2 - v0 at shutter open, their changes to "
-    "shutter close (linear in between; de2 after the kind word, which is word 15 in every record), the triangle's id",
+    doc="one moving triangle segment's record (words): v0, e1 = v1 - v0, e2 = v2 - v0 at the segment's first time "
+    "step, their changes to its second (linear in between; de2 after the kind word, which is word 15 in every "
+    "record), the triangle's id, the segment's time interval [t_lo, t_hi) over the shutter and 1 / its width",
 )
 DISK = Rows(
     "DSK",

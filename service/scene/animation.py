@@ -278,13 +278,22 @@ class Animation(ContractModel):
 class Shutter(ContractModel):
     """When the camera's shutter is open, in frames relative to the frame: frame k sees times [k + open, k + close].
 
-    A shutter that is open for a while (close > open) blurs what moves (docs/animation.md: spheres, with the
-    path integrator; anything else that moves while it is open is refused by its field, so that no farm
+    A shutter that is open for a while (close > open) blurs what moves (docs/animation.md: the camera, spheres and
+    triangle shapes, with the path integrator, followed through ``steps`` time steps; anything else that moves while it is open is refused by its field, so that no farm
     renders a sharp frame that was asked to be blurred).
     """
 
     open: float = Field(default=0.0, ge=-1.0, le=1.0, description="when the shutter opens, in frames relative to the frame (e.g. -0.25)")
     close: float = Field(default=0.0, ge=-1.0, le=1.0, description="when it closes, in frames relative to the frame (>= open; e.g. 0.25)")
+    steps: int | None = Field(
+        default=None,
+        ge=2,
+        le=64,
+        description="motion blur's time steps per frame (2..64): the animation is evaluated at this many evenly spaced "
+        "times over the open shutter and what moves goes linearly between consecutive steps (multi-segment linear "
+        "motion blur; docs/animation.md). Default: chosen per frame, the fewest steps (2 for a linear motion, at most "
+        "16) for which every moving shape's path stays within 1e-3 of its size of the chords (turns, cubic tracks)",
+    )
 
     @model_validator(mode="after")
     def _order(self) -> Shutter:

@@ -162,18 +162,22 @@ def build_bvh(
     tree_tris, tree_sph, static_ids = tris, sph, None
     # moving triangles and disks: the static triangles in the triangle tree, these in the sphere tree
     lanes = [x for x in (moving_triangles, disks) if x is not None and len(x)]
-    if lanes:
-        leaving = np.concatenate([x.triangle_ids() if isinstance(x, Disks) else np.asarray(x.index, np.int64) for x in lanes])
-        static_ids, pr = static_tree_input(len(tris), leaving, pr)
-        tree_tris = np.ascontiguousarray(tris[static_ids])
-        lane_boxes = [x.boxes() for x in lanes]
+    # the later time segments of moving spheres (worker/motion_blur.py: K time steps): appended record lanes too
+    later = moving_spheres.later_segments() if moving_spheres is not None and len(moving_spheres) else None
+    if lanes or later is not None:
+        leaving = [x.triangle_ids() if isinstance(x, Disks) else np.asarray(x.index, np.int64) for x in lanes]
+        if leaving:
+            static_ids, pr = static_tree_input(len(tris), np.concatenate(leaving), pr)
+            tree_tris = np.ascontiguousarray(tris[static_ids])
+        lane_boxes = [x.boxes() for x in lanes] + ([later[0]] if later is not None else [])
+        lane_records = [x.records() for x in lanes] + ([later[1]] if later is not None else [])
         tree_sph = np.ascontiguousarray(np.concatenate([sph, *(MovingTriangles.bounding_spheres(b) for b in lane_boxes)]))
         base = boxes if boxes is not None else sphere_boxes(sph)
         boxes = np.ascontiguousarray(np.concatenate([base, *(np.concatenate(b, axis=1) for b in lane_boxes)]), np.float32)
         first = len(sph)
-        for x in lanes:
-            records.append(RecordLanes(first + np.arange(len(x)), x.records()))
-            first += len(x)
+        for rows in lane_records:
+            records.append(RecordLanes(first + np.arange(len(rows)), rows))
+            first += len(rows)
     out = _build.build(
         tree_tris, tree_sph, packet_width, max_leaf, bins, max_depth, packet_cost, pr, min(small_tree, 8 * packet_width), n_threads, boxes
     )
@@ -192,6 +196,7 @@ def build_bvh(
     out["n_ellipsoids"] = len(ell) if ell is not None else 0
     out["n_moving_spheres"] = len(moving_spheres) if moving_spheres is not None else 0
     out["n_moving_triangles"] = len(moving_triangles) if moving_triangles is not None else 0
+    out["motion_steps"] = max((len(x.times) for x in (moving_spheres, moving_triangles) if x is not None and len(x)), default=0)
     out["n_disks"] = len(disks) if disks is not None else 0
     out["n_primitives"] = len(tris) - out["parallelograms"] + len(sph)
     return BVH(nodes=nodes, prims=prims, root=root, packet_width=packet_width, build_seconds=seconds, stats=out)

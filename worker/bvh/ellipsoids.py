@@ -69,43 +69,89 @@ class Ellipsoids:
 
 @dataclass
 class MovingSpheres:
-    """The spheres that move while the shutter is open (``index`` into the sphere array): centre and
-    radius at the shutter's open (``c0``, ``r0``) and close (``c1``, ``r1``), linear in between."""
+    """The spheres that move while the shutter is open (``index`` into the sphere array): their centres
+    ``centres`` (K, k, 3) and radii ``radii`` (K, k) at the shutter's K time steps ``times`` (K,) (fractions of
+    the shutter, 0 .. 1), linear from one step to the next. Each sphere is K - 1 segment primitives of the sphere
+    tree: the sphere's own lane holds its first segment, `later_segments` are appended."""
 
     index: np.ndarray
-    c0: np.ndarray
-    r0: np.ndarray
-    c1: np.ndarray
-    r1: np.ndarray
+    centres: np.ndarray
+    radii: np.ndarray
+    times: np.ndarray
 
     @classmethod
     def none(cls) -> MovingSpheres:
-        return cls(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3)), np.zeros(0))
+        return cls(np.zeros(0, np.int64), np.zeros((2, 0, 3)), np.zeros((2, 0)), np.array([0.0, 1.0]))
+
+    @classmethod
+    def two_steps(cls, index, c0, r0, c1, r1) -> MovingSpheres:
+        """Spheres moving linearly from (c0, r0) at the shutter's open to (c1, r1) at its close."""
+        return cls(np.asarray(index, np.int64), np.stack([c0, c1]).astype(np.float64), np.stack([r0, r1]).astype(np.float64), np.array([0.0, 1.0]))
 
     def __len__(self) -> int:
         return len(self.index)
 
-    def boxes(self) -> tuple[np.ndarray, np.ndarray]:
-        """The union of the boxes at both ends (it bounds the sphere at every time between, the motion
-        being linear), rounded outward to float32."""
-        r0, r1 = np.asarray(self.r0, np.float64)[:, None], np.asarray(self.r1, np.float64)[:, None]
-        lo = np.minimum(self.c0 - r0, self.c1 - r1) - 1e-6 * np.maximum(r0, r1)
-        hi = np.maximum(self.c0 + r0, self.c1 + r1) + 1e-6 * np.maximum(r0, r1)
+    @property
+    def c0(self) -> np.ndarray:
+        return self.centres[0]
+
+    @property
+    def c1(self) -> np.ndarray:
+        return self.centres[-1]
+
+    def segment_boxes(self, j: int) -> tuple[np.ndarray, np.ndarray]:
+        """The union of the boxes at segment j's two steps (it bounds the sphere at every time between, the
+        motion being linear there), rounded outward to float32."""
+        c0, c1 = self.centres[j], self.centres[j + 1]
+        r0, r1 = self.radii[j][:, None], self.radii[j + 1][:, None]
+        lo = np.minimum(c0 - r0, c1 - r1) - 1e-6 * np.maximum(r0, r1)
+        hi = np.maximum(c0 + r0, c1 + r1) + 1e-6 * np.maximum(r0, r1)
         return np.nextafter(lo.astype(np.float32), np.float32(-np.inf)), np.nextafter(hi.astype(np.float32), np.float32(np.inf))
 
-    def records(self) -> np.ndarray:
-        """(k, REC_WORDS) float32 (kernels/layout/bvh.py: MOVING_SPHERE)."""
+    def boxes(self) -> tuple[np.ndarray, np.ndarray]:
+        """The first segment's boxes (the spheres' own lanes)."""
+        return self.segment_boxes(0)
+
+    def segment_records(self, j: int) -> np.ndarray:
+        """(k, REC_WORDS) float32 (kernels/layout/bvh.py: MOVING_SPHERE) of segment j: the centre at its first step,
+        the displacement to its second, both radii, its time interval and the sphere's index."""
         rec = np.zeros((len(self), REC_WORDS), np.float32)
         if not len(self):
             return rec
         w = {name: i for i, name in enumerate(layout.MOVING_SPHERE.rows)}
-        rec[:, w["c_x"] : w["c_x"] + 3] = self.c0
-        rec[:, w["d_x"] : w["d_x"] + 3] = np.asarray(self.c1, np.float64) - self.c0
-        rec[:, w["r0"]], rec[:, w["r1"]] = self.r0, self.r1
-        r = np.maximum(self.r0, self.r1)
-        rec[:, w["tolbase"]] = r * (r + np.maximum(np.abs(self.c0).max(axis=1), np.abs(self.c1).max(axis=1)))
+        c0, c1, r0, r1 = self.centres[j], self.centres[j + 1], self.radii[j], self.radii[j + 1]
+        rec[:, w["c_x"] : w["c_x"] + 3] = c0
+        rec[:, w["d_x"] : w["d_x"] + 3] = np.asarray(c1, np.float64) - c0
+        rec[:, w["r0"]], rec[:, w["r1"]] = r0, r1
+        r = np.maximum(r0, r1)
+        rec[:, w["tolbase"]] = r * (r + np.maximum(np.abs(c0).max(axis=1), np.abs(c1).max(axis=1)))
+        rec[:, w["t_lo"] : w["t_lo"] + 3] = segment_interval(self.times, j)
+        rec[:, w["id"]] = np.asarray(self.index, np.int32).view(np.float32)
         rec[:, w["kind"]] = layout.LANE_RECORDS["LANE_MOVING_SPHERE"]
         return rec
+
+    def records(self) -> np.ndarray:
+        """The first segment's records (the spheres' own lanes)."""
+        return self.segment_records(0)
+
+    def later_segments(self) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray] | None:
+        """(boxes (lo, hi), records) of segments 1 .. K - 2 of every sphere (segment-major), the sphere tree's
+        appended primitives; None with two steps."""
+        if len(self.times) <= 2 or not len(self):
+            return None
+        segments = range(1, len(self.times) - 1)
+        boxes = [self.segment_boxes(j) for j in segments]
+        lo, hi = np.concatenate([b[0] for b in boxes]), np.concatenate([b[1] for b in boxes])
+        return (lo, hi), np.concatenate([self.segment_records(j) for j in segments])
+
+
+def segment_interval(times: np.ndarray, j: int) -> np.ndarray:
+    """(t_lo, t_hi, 1 / (t_hi - t_lo)) float32 of segment j of the steps ``times``: a ray at time u is in it where
+    t_lo <= u < t_hi (as float32: consecutive segments share their bound, so every u is in exactly one) and at
+    (u - t_lo) / (t_hi - t_lo) of it. The last segment's t_hi is 2: every u >= its t_lo (u < 1) is in it."""
+    lo, hi = np.float32(times[j]), np.float32(times[j + 1])
+    width = float(hi) - float(lo)
+    return np.array([lo, hi if j + 2 < len(times) else np.float32(2.0), np.float32(1.0 / width)], np.float32)
 
 
 def sphere_boxes(spheres: np.ndarray, *specials: Ellipsoids | MovingSpheres) -> np.ndarray:

@@ -1,11 +1,11 @@
 """Triangles that move while the shutter is open, in the sphere tree of the BVH (kernels/layout/bvh.py: MOVING_TRIANGLE).
 
-A moving triangle has two vertex sets, at the shutter's open (``v0``) and close (``v1``); in between
-each vertex moves linearly (linear motion blur). The sphere tree is the BVH's tree of primitives
-with boxes of their own (ellipsoids, moving spheres): a moving triangle is built into it as one
-more primitive over the union of its boxes at both ends, which holds the triangle at every time in
-between (a vertex at time u is a convex combination of its two ends, so it lies in the union box),
-and its lanes are then marked as record lanes whose `MOVING_TRIANGLE` record
+A moving triangle has K vertex sets, at the shutter's K time steps (``steps``); from one step to the
+next each vertex moves linearly (multi-segment linear motion blur). The sphere tree is the BVH's tree
+of primitives with boxes of their own (ellipsoids, moving spheres): each of a moving triangle's K - 1
+segments is built into it as one more primitive over the union of its boxes at the segment's two
+steps, which holds the triangle at every time of the segment (a vertex there is a convex combination
+of its two steps, so it lies in the union box), and its lanes are then marked as record lanes whose `MOVING_TRIANGLE` record
 kernels/geometry/moving_triangle_intersector.cl intersects at the ray's time. The triangle tree
 keeps the static triangles only (``static_tree_input``); their ids are the scene's again after the
 build (``restore_triangle_ids``), so every hit names the scene's triangle as before.
@@ -25,24 +25,43 @@ _W = {name: i for i, name in enumerate(layout.MOVING_TRIANGLE.rows)}
 
 @dataclass
 class MovingTriangles:
-    """Which triangles (``index`` into the scene's triangle array) move while the shutter is open, and
-    their vertices at the shutter's open (``v0``, (k, 3, 3)) and close (``v1``), linear in between."""
+    """Which triangles (``index`` into the scene's triangle array) move while the shutter is open, and their
+    vertices ``steps`` (K, k, 3, 3) at the shutter's K time steps ``times`` (K,) (fractions of the shutter, 0 .. 1),
+    linear from one step to the next. Each triangle is K - 1 segment primitives of the sphere tree (segment-major:
+    segment j of triangle i is lane j k + i of `boxes` and `records`)."""
 
     index: np.ndarray
-    v0: np.ndarray
-    v1: np.ndarray
+    steps: np.ndarray
+    times: np.ndarray
 
     @classmethod
     def none(cls) -> MovingTriangles:
-        return cls(np.zeros(0, np.int64), np.zeros((0, 3, 3)), np.zeros((0, 3, 3)))
+        return cls(np.zeros(0, np.int64), np.zeros((2, 0, 3, 3)), np.array([0.0, 1.0]))
+
+    @classmethod
+    def two_steps(cls, index: np.ndarray, v0: np.ndarray, v1: np.ndarray) -> MovingTriangles:
+        """Triangles moving linearly from ``v0`` at the shutter's open to ``v1`` at its close."""
+        return cls(np.asarray(index, np.int64), np.stack([v0, v1]).astype(np.float64), np.array([0.0, 1.0]))
 
     def __len__(self) -> int:
         return len(self.index)
 
+    @property
+    def v0(self) -> np.ndarray:
+        return self.steps[0]
+
+    @property
+    def v1(self) -> np.ndarray:
+        return self.steps[-1]
+
     def boxes(self) -> tuple[np.ndarray, np.ndarray]:
-        """(lo, hi), each (k, 3) float32: the union of the triangle's boxes at both ends, widened by a relative
-        1e-6 of its size and position (the device's float32 interpolation of the vertices rounds within it)."""
-        a, b = np.asarray(self.v0, np.float64), np.asarray(self.v1, np.float64)
+        """(lo, hi), each (k (K - 1), 3) float32: the union of each segment's boxes at its two steps, widened by a
+        relative 1e-6 of its size and position (the device's float32 interpolation of the vertices rounds within it)."""
+        parts = [self._segment_boxes(j) for j in range(len(self.times) - 1)]
+        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+
+    def _segment_boxes(self, j: int) -> tuple[np.ndarray, np.ndarray]:
+        a, b = np.asarray(self.steps[j], np.float64), np.asarray(self.steps[j + 1], np.float64)
         corners = [a[:, 0], a[:, 1], a[:, 2], b[:, 0], b[:, 1], b[:, 2]]  # element-wise: no small-axis reductions
         lo, hi = corners[0].copy(), corners[0].copy()
         for c in corners[1:]:
@@ -63,19 +82,27 @@ class MovingTriangles:
         return np.concatenate([centre, radius[:, None]], axis=1).astype(np.float32)
 
     def records(self) -> np.ndarray:
-        """(k, REC_WORDS) float32 (kernels/layout/bvh.py: MOVING_TRIANGLE): v0, e1, e2 at the open end, their changes
-        to the close end, the kind and the triangle's id."""
-        rec = np.zeros((len(self), REC_WORDS), np.float32)
+        """(k (K - 1), REC_WORDS) float32 (kernels/layout/bvh.py: MOVING_TRIANGLE): per segment, v0, e1, e2 at its
+        first step, their changes to its second, the kind, the triangle's id and the segment's time interval."""
+        from .ellipsoids import segment_interval
+
+        rec = np.zeros(((len(self.times) - 1) * len(self), REC_WORDS), np.float32)
         if not len(self):
             return rec
-        a, b = (np.asarray(x, np.float32).astype(np.float64) for x in (self.v0, self.v1))
-        ea = np.stack([a[:, 0], a[:, 1] - a[:, 0], a[:, 2] - a[:, 0]], 1)  # v0, e1, e2 at open
-        eb = np.stack([b[:, 0], b[:, 1] - b[:, 0], b[:, 2] - b[:, 0]], 1)
-        for j, name in enumerate(("v0", "e1", "e2")):
-            rec[:, _W[f"{name}_x"] : _W[f"{name}_x"] + 3] = ea[:, j]
-            rec[:, _W[f"d{name}_x"] : _W[f"d{name}_x"] + 3] = eb[:, j] - ea[:, j]
+        edges = []
+        for step in self.steps:
+            a = np.asarray(step, np.float32).astype(np.float64)
+            edges.append(np.stack([a[:, 0], a[:, 1] - a[:, 0], a[:, 2] - a[:, 0]], 1))  # v0, e1, e2
+        n = len(self)
+        for j in range(len(self.times) - 1):
+            seg = rec[j * n : (j + 1) * n]
+            ea, eb = edges[j], edges[j + 1]
+            for q, name in enumerate(("v0", "e1", "e2")):
+                seg[:, _W[f"{name}_x"] : _W[f"{name}_x"] + 3] = ea[:, q]
+                seg[:, _W[f"d{name}_x"] : _W[f"d{name}_x"] + 3] = eb[:, q] - ea[:, q]
+            seg[:, _W["t_lo"] : _W["t_lo"] + 3] = segment_interval(self.times, j)
         rec[:, _W["kind"]] = layout.LANE_RECORDS["LANE_MOVING_TRIANGLE"]
-        rec[:, _W["id"]] = np.asarray(self.index, np.int32).view(np.float32)
+        rec[:, _W["id"]] = np.tile(np.asarray(self.index, np.int32), len(self.times) - 1).view(np.float32)
         return rec
 
 
