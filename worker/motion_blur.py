@@ -223,6 +223,39 @@ def moving_triangles(
     return MovingTriangles(np.concatenate(index).astype(np.int64), np.concatenate(verts, axis=1), np.asarray(steps.times, np.float64))
 
 
+def motion_table(scene: Scene, steps: Ends, shape_of_triangle: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+    """The moving triangle shapes' motion rows for shading at a ray's time (kernels/scene/scene_data.cl:
+    surface_at_time), and each triangle's first row among them (-1: it does not move), or None when none moves.
+    A shape's rows are (K, 3, 4): at each step the columns a, b, c of the linear part L of M_step M_frame^-1 (w of
+    the first: K - 1). Between steps L is interpolated as the vertices are, so cof(L) = [b×c, c×a, a×b] turns
+    the frame's geometric normal into the normal of the triangle the ray hit (cross(L e1, L e2) = cof(L)
+    cross(e1, e2)), and the frame's shading normals likewise (renormalised: a rigid turn is followed up to the
+    chord of its rotations). Translation does not turn normals: only the 3x3 part is kept."""
+    if steps is None or shape_of_triangle is None:
+        return np.zeros((0, 3, 4), np.float32), None
+    owner = np.asarray(shape_of_triangle)
+    rows = np.full(len(owner), -1, np.int32)
+    tables = []
+    first = 0
+    for si, shape in enumerate(scene.shapes):
+        m = steps.matrices.get(si)
+        if isinstance(shape, Sphere) or m is None:
+            continue
+        mine = owner == si
+        if not np.any(mine):
+            continue
+        linear = (m @ np.linalg.inv(shape.matrix()))[:, :3, :3]  # (K, 3, 3)
+        table = np.zeros((len(m), 3, 4), np.float64)
+        table[:, :, :3] = np.transpose(linear, (0, 2, 1))  # row q of a step: column q of L
+        table[0, 0, 3] = len(m) - 1
+        rows[mine] = first
+        tables.append(table)
+        first += 3 * len(m)
+    if not tables:
+        return np.zeros((0, 3, 4), np.float32), None
+    return np.concatenate(tables).astype(np.float32), rows
+
+
 def _affine(m: np.ndarray, p: np.ndarray) -> np.ndarray:
     """transform_points(m, p) by columns: element-wise, where a (n, 3) @ (3, 3) product goes through BLAS, whose
     threads made it ~10x slower on a loaded machine (0.5 s for 300k points)."""

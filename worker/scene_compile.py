@@ -52,7 +52,7 @@ from .bvh.ellipsoids import Ellipsoids, MovingSpheres
 from .bvh.moving_triangles import MovingTriangles
 from .fresnel_diffuse import diffuse_fresnel_reflectance
 from .geometry import find_parallelograms
-from .motion_blur import Ends, camera_motion, moving_spheres, moving_triangles, shutter_steps
+from .motion_blur import Ends, camera_motion, motion_table, moving_spheres, moving_triangles, shutter_steps
 from .rough_coat_transmittance import RES as ROUGH_COAT_RES
 from .rough_coat_transmittance import RoughCoat, rough_plastic_coat
 from .surface_maps import link_maps, maps_record, needs_tangents
@@ -73,6 +73,7 @@ PRIM_FLAG_EMIT_TWO_SIDED, PRIM_FLAG_FLIPPED, PRIM_FLAG_TEXTURED = (
 PRIM_FLAG_ELLIPSOID = scene_records.PRIM_FLAGS["PRIM_FLAG_ELLIPSOID"]
 PRIM_FLAG_VERTEX_COLOR = scene_records.PRIM_FLAGS["PRIM_FLAG_VERTEX_COLOR"]
 PRIM_FLAG_DISK = scene_records.PRIM_FLAGS["PRIM_FLAG_DISK"]
+PRIM_FLAG_MOVING = scene_records.PRIM_FLAGS["PRIM_FLAG_MOVING"]
 MAT_FLAG_TWO_SIDED = materials.FLAGS["MAT_FLAG_TWO_SIDED"]
 MAT_FLAG_F82 = materials.FLAGS["MAT_FLAG_F82"]
 MAT_FLAG_NONLINEAR = materials.FLAGS["MAT_FLAG_NONLINEAR"]
@@ -85,6 +86,7 @@ ENVMAP_DTYPE = np.dtype(lights.ENVMAP.numpy_dtype())
 _UV, _UV_PER_WORLD = scene_records.TRI_UV.word("uv"), scene_records.TRI_UV.word("uv_per_world")
 _TANGENTS = scene_records.TRI_UV.word("tangents")
 _COLORS = scene_records.TRI_UV.word("colors")
+_MOTION = scene_records.TRI_UV.word("motion")
 
 _BOX_QUADS = np.array(
     [
@@ -137,6 +139,16 @@ class CompiledScene:
     # (n, 3, 4) float32: the vertices' colours of every triangle (zeros where a mesh has none), or (0, 3, 4)
     tri_colors: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 4), np.float32))
     alpha_masks: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+    # motion blur (worker/motion_blur.py: motion_table): the moving triangle shapes' motion rows (r, 3, 4), after the
+    # colours' in tri_normals, and each triangle's first row among them (-1: still), or None when none moves
+    tri_motion: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 4), np.float32))
+    motion_rows: np.ndarray | None = None
+
+    @property
+    def has_motion(self) -> bool:
+        """Whether a triangle moves while the shutter is open: programs need -DSCENE_MOTION (its normals at the ray's
+        time: kernels/scene/scene_data.cl surface_at_time)."""
+        return self.motion_rows is not None
 
     @property
     def has_surface_maps(self) -> bool:
@@ -153,10 +165,10 @@ class CompiledScene:
     @property
     def tri_normals_and_tangents(self) -> np.ndarray:
         """tri_normals, then the vertex tangents' rows (TRI_UV.tangents indexes them), then the
-        vertex colours' (TRI_UV.colors)."""
-        if not len(self.tri_tangents) and not len(self.tri_colors):
+        vertex colours' (TRI_UV.colors), then the moving shapes' motion rows (TRI_UV.motion)."""
+        if not len(self.tri_tangents) and not len(self.tri_colors) and not len(self.tri_motion):
             return self.tri_normals
-        return np.concatenate([self.tri_normals, self.tri_tangents, self.tri_colors]).astype(np.float32)
+        return np.concatenate([self.tri_normals, self.tri_tangents, self.tri_colors, self.tri_motion]).astype(np.float32)
 
     # the spheres that are ellipsoids (a non-uniform transform) and their maps x = c + A u:
     # GeometryBuffers.build's `ellipsoids` (worker/bvh/ellipsoids.py)
@@ -198,6 +210,11 @@ class CompiledScene:
         if len(self.tri_colors):  # their rows follow the normals' and the tangents'
             colors = (3 * (len(rec) + len(self.tri_tangents)) + 3 * np.arange(len(rec))).astype(np.int32)
         rec[:, _COLORS] = colors.view(np.float32)
+        motion = np.full(len(rec), -1, np.int32)
+        if self.motion_rows is not None:  # their rows follow the colours'
+            base = 3 * (len(rec) + len(self.tri_tangents) + len(self.tri_colors))
+            motion = np.where(self.motion_rows >= 0, base + self.motion_rows, -1).astype(np.int32)
+        rec[:, _MOTION] = motion.view(np.float32)
         return rec
 
 
@@ -716,6 +733,9 @@ def compile_scene(
     envmap = environment_image(scene, assets, max_texture_texels)
     alpha_masks = alpha_mask_buffer(models, tri_info[:, 0], tri_uvs, spheres_a, sphere_info_a[:, 0], assets)
     moving_tris = moving_triangles(scene, triangles, owner, ends)
+    tri_motion, motion_rows = motion_table(scene, ends, owner)
+    if motion_rows is not None:  # their normals are turned to the ray's time (kernels/scene/scene_data.cl)
+        tri_info[motion_rows >= 0, 3] |= PRIM_FLAG_MOVING
     disks = _disks(disk_parts)
     if on_geometry is not None:  # the BVH can start: what follows is shading data
         on_geometry(GeometryInput(triangles, spheres_a, pairs, ellipsoids, moving, moving_tris, alpha_masks, disks))
@@ -775,6 +795,8 @@ def compile_scene(
         alpha_masks=alpha_masks,
         moving_spheres=moving,
         moving_triangles=moving_tris,
+        tri_motion=tri_motion,
+        motion_rows=motion_rows,
         ellipsoids=ellipsoids,
         disks=disks,
     )

@@ -29,7 +29,8 @@ _UV = scene_records.TRI_UV.word("uv")
 class SceneArgs(list):
     """The SCENE_DATA_PARAMS values (a list), with ``build_options``: -DSCENE_MAPS where a
     material has surface maps (kernels/scene/scene_data.cl: material_apply_maps), -DMICROFACET_GGX_ONLY
-    where no material is Beckmann (kernels/bsdfs/microfacet.cl)."""
+    where no material is Beckmann (kernels/bsdfs/microfacet.cl), -DSCENE_MOTION where a triangle moves while the
+    shutter is open (kernels/scene/scene_data.cl: surface_at_time)."""
 
     build_options: tuple[str, ...] = ()
 
@@ -72,5 +73,6 @@ class SceneBuffers:
         values.update(n_lights=np.int32(cs.n_lights), env_light=np.int32(cs.env_light), n_materials=np.int32(len(cs.materials)))
         self.kernel_args = SceneArgs(SCENE_DATA_PARAMS.bind(values))
         maps = ("-DSCENE_MAPS",) if cs.has_surface_maps else ()
-        self.kernel_args.build_options = maps + (() if cs.has_beckmann else ("-DMICROFACET_GGX_ONLY",))
+        motion = ("-DSCENE_MOTION",) if cs.has_motion else ()
+        self.kernel_args.build_options = maps + motion + (() if cs.has_beckmann else ("-DMICROFACET_GGX_ONLY",))
         self.nbytes = sum(b.size for b in self.buffers)

@@ -255,10 +255,13 @@ __kernel void path_trace(
         lv3 albedo = v3_splat(LF(0.0f));
         lf aov1w = LF(0.0f);
         if (lany(hit)) {
-#ifdef SCENE_MAPS
+#if defined(SCENE_MAPS) || defined(SCENE_MOTION)
             Surface s = surface_at_hit(&sd, o, d, t, hu, hv, prim);   // material_apply_maps sets its shading normal
 #else
             const Surface s = surface_at_hit(&sd, o, d, t, hu, hv, prim);
+#endif
+#ifdef SCENE_MOTION
+            surface_at_time(&sd, &s, prim, time);  // a moving triangle's normals at the sample's time
 #endif
             const lv3 wo = v3_neg(d);   // unit: camera and BSDF directions are normalised
             coverage = (first & hit) ? LF(1.0f) : coverage;

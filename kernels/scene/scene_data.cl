@@ -211,6 +211,42 @@ inline Surface surface_at_hit(const SceneData* sd, lv3 o, lv3 d, lf t, lf u, lf 
     return s;
 }
 
+#ifdef SCENE_MOTION
+// A moving triangle's normals at the ray's time (PRIM_FLAG_MOVING; built with -DSCENE_MOTION, so that a scene
+// where nothing moves keeps its program). surface_at_hit gives the frame's normals; the shape's motion rows
+// (TRI_UV.motion: K steps of the columns a, b, c of the linear map L carrying the frame's geometry to that step;
+// worker/motion_blur.py motion_table) are interpolated at the time as the vertices are (segment j of K - 1, the
+// steps evenly spaced over the shutter), and cof(L) = [b x c, c x a, a x b] turns the geometric normal into the
+// normal of the triangle the ray hit, and the shading normal likewise (renormalised, in ng's hemisphere).
+// The hit point is o + t d already; (u, v), colours and texture coordinates are per vertex: unchanged.
+inline lv3 motion_turn(lv3 a, lv3 b, lv3 c, lv3 n) {
+    return v3_add(v3_add(v3_scale(v3_cross(b, c), n.x), v3_scale(v3_cross(c, a), n.y)), v3_scale(v3_cross(a, b), n.z));
+}
+
+inline void surface_at_time(const SceneData* sd, Surface* s, li prim, lf time) {
+    const li moving = (prim >= 0) & ((s->flags & PRIM_FLAG_MOVING) != 0);
+    if (!lany(moving)) return;
+    const li r = moving ? lf_as_li(gather_f(sd->tri_uvs, (moving ? prim : LI(0)) * TRI_UV_WORDS + TRI_UV_MOTION)) : LI(0);
+    const li segs = lf_to_li(gather_f4(sd->tri_normals, r).w);  // K - 1
+    const lf x = time * li_to_lf(segs);
+    li j = lf_to_li(x);  // x >= 0: the integer part
+    j = j > segs - 1 ? segs - 1 : j;
+    j = j < 0 ? LI(0) : j;
+    const lf f = x - li_to_lf(j);
+    const li r0 = r + 3 * j, r1 = r0 + 3;
+    const lv3 a = v3_add(gather_f3(sd->tri_normals, r0), v3_scale(v3_sub(gather_f3(sd->tri_normals, r1), gather_f3(sd->tri_normals, r0)), f));
+    const lv3 b = v3_add(gather_f3(sd->tri_normals, r0 + 1),
+                         v3_scale(v3_sub(gather_f3(sd->tri_normals, r1 + 1), gather_f3(sd->tri_normals, r0 + 1)), f));
+    const lv3 c = v3_add(gather_f3(sd->tri_normals, r0 + 2),
+                         v3_scale(v3_sub(gather_f3(sd->tri_normals, r1 + 2), gather_f3(sd->tri_normals, r0 + 2)), f));
+    const lv3 ng = v3_normalize(motion_turn(a, b, c, s->ng));
+    lv3 ns = v3_normalize(motion_turn(a, b, c, s->ns));
+    ns = v3_sel(v3_dot(ns, ng) < 0.0f, v3_neg(ns), ns);
+    s->ng = v3_sel(moving, ng, s->ng);
+    s->ns = v3_sel(moving, ns, s->ns);
+}
+#endif
+
 // The world width on a surface of a ray cone `width` wide where it meets it along d
 // (unit) at geometric normal ng: width / |cos|, bounded at grazing angles.
 inline lf cone_footprint(lf width, lv3 d, lv3 ng) {
