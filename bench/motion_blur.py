@@ -1,6 +1,7 @@
 """The cost of motion blur: the same scene rendered with the shutter closed and open.
 
-``python -m bench.motion_blur [--triangles 100000] [--spheres 400] [--spp 16] [--size 128] [--rounds 2] [--travel 0.2]``
+``python -m bench.motion_blur [--triangles 100000] [--spheres 400] [--spp 16] [--size 128] [--rounds 2] [--travel 0.2]
+[--steps 2,4,8,16] [--cases still,blur,pan,mstill,mesh]``
 
 The scene: a static mesh of about ``--triangles`` triangles (a finely cut
 terrain-like sheet, the background) and ``--spheres`` spheres that move across
@@ -22,11 +23,14 @@ the path integrator in process (worker.render.render_frame), interleaved rounds:
   with the shutter closed (the sheet sharp at frame 2) and open: every triangle of
   the sheet is a moving-triangle lane of the BVH's sphere tree, over the union of
   its boxes at the shutter's ends, intersected at each sample's time
-  (kernels/geometry/moving_triangle_intersector.cl).
+  (kernels/geometry/moving_triangle_intersector.cl). With ``--steps`` the ``mesh`` case is rendered once per
+  K of the list (``camera.shutter.steps``: rows ``mesh@K``): each triangle is K - 1 segment lanes, each over
+  its segment's own box and time interval.
 
 Printed per round: seconds of the render (after the scene is prepared, the BVH built),
 Msamples/s, CPU seconds of this process, and the blur/still, pan/still and mesh/mstill
-ratios; then the preparation seconds (scene compile, BVH build, uploads) of the sheet still and moving.
+ratios (and each mesh@K against mstill and mesh@2); then the preparation seconds (scene compile,
+BVH build, uploads) of the sheet still and moving, per round.
 """
 
 from __future__ import annotations
@@ -61,6 +65,7 @@ def scene(
     pan: bool = False,
     mesh: bool = False,
     travel: float = 0.2,
+    steps: int | None = None,
 ) -> dict:
     """The benchmark's scene: the spheres move (pan and mesh False), or they hold still and the camera pans
     (pan True) or the sheet moves (mesh True: it slides by ``travel`` and turns by 10 ``travel`` degrees over the
@@ -94,8 +99,11 @@ def scene(
                 ],
             }
         ]
+    shutter_doc: dict = {"open": shutter[0], "close": shutter[1]}
+    if steps is not None:
+        shutter_doc["steps"] = steps
     return {
-        "camera": {"eye": [0, 0, 8], "target": [0, 0, 0], "fov": 50, "shutter": {"open": shutter[0], "close": shutter[1]}},
+        "camera": {"eye": [0, 0, 8], "target": [0, 0, 0], "fov": 50, "shutter": shutter_doc},
         "film": {"width": size, "height": size, "tile_size": 32},
         "integrator": {"type": "path", "spp": spp, "max_depth": 3, "seed": 1},
         "shapes": shapes,
@@ -117,21 +125,29 @@ def main() -> None:
     ap.add_argument("--size", type=int, default=128)
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--travel", type=float, default=0.2, help="how far the sheet slides over the shutter (mesh cases)")
+    ap.add_argument("--steps", default="", help="comma-separated K for the moving sheet (camera.shutter.steps), e.g. 2,4,8,16")
+    ap.add_argument("--cases", default="still,blur,pan,mstill,mesh", help="which cases to render (comma-separated)")
     a = ap.parse_args()
-    cases = (
-        ("still", (0.0, 0.0), False, False),
-        ("blur", (-0.5, 0.5), False, False),
-        ("pan", (-0.5, 0.5), True, False),
-        ("mstill", (0.0, 0.0), False, True),
-        ("mesh", (-0.5, 0.5), False, True),
-    )
+    wanted = set(a.cases.split(","))
+    cases: list[tuple[str, tuple[float, float], bool, bool, int | None]] = [
+        (name, sh, pan, mesh, None)
+        for name, sh, pan, mesh in (
+            ("still", (0.0, 0.0), False, False),
+            ("blur", (-0.5, 0.5), False, False),
+            ("pan", (-0.5, 0.5), True, False),
+            ("mstill", (0.0, 0.0), False, True),
+            ("mesh", (-0.5, 0.5), False, True),
+        )
+        if name in wanted and not (name == "mesh" and a.steps)
+    ]
+    if a.steps and "mesh" in wanted:
+        cases += [(f"mesh@{k}", (-0.5, 0.5), False, True, int(k)) for k in a.steps.split(",")]
     stills = {}
-    for name, sh, pan, mesh in cases:
-        stills[name] = scene_at(validate_scene(scene(a.triangles, a.spheres, a.spp, a.size, sh, pan, mesh, a.travel)), 2)
-    builds: dict[str, float] = {}
+    for name, sh, pan, mesh, k in cases:
+        stills[name] = scene_at(validate_scene(scene(a.triangles, a.spheres, a.spp, a.size, sh, pan, mesh, a.travel, k)), 2)
     samples = a.size * a.size * a.spp
     print(f"{a.triangles} static triangles (about), {a.spheres} spheres, {a.size}x{a.size} at {a.spp} spp")
-    print(f"{'round':>5} {'render':>6} {'render s':>8} {'Msamples/s':>11} {'CPU s':>7}  (render s: after the BVH and uploads)")
+    print(f"{'round':>5} {'render':>8} {'render s':>8} {'Msamples/s':>11} {'CPU s':>7} {'prepare s':>9}  (render s: after the BVH and uploads)")
     for r in range(a.rounds):
         seconds = {}
         for name, still in stills.items():
@@ -140,13 +156,11 @@ def main() -> None:
             _, total = render_frame(still, timings=timings)
             render_s = total - timings["prepare_seconds"]
             seconds[name] = render_s
-            builds[name] = timings["prepare_seconds"]
-            print(f"{r + 1:>5} {name:>6} {render_s:8.2f} {samples / render_s / 1e6:11.3f} {cpu() - c0:7.2f}")
-        print(
-            f"{r + 1:>5} blur/still: {seconds['blur'] / seconds['still']:.3f}  pan/still: {seconds['pan'] / seconds['still']:.3f}"
-            f"  mesh/mstill: {seconds['mesh'] / seconds['mstill']:.3f}"
-        )
-    print(f"prepare s (compile, BVH, uploads; last round): mstill {builds['mstill']:.2f}, mesh {builds['mesh']:.2f}")
+            print(f"{r + 1:>5} {name:>8} {render_s:8.2f} {samples / render_s / 1e6:11.3f} {cpu() - c0:7.2f} {timings['prepare_seconds']:9.2f}")
+        ratios = [(f"{x}/{y}", x, y) for x, y in (("blur", "still"), ("pan", "still"), ("mesh", "mstill"))]
+        ratios += [(f"{n}/mstill", n, "mstill") for n in seconds if n.startswith("mesh@")]
+        ratios += [(f"{n}/mesh@2", n, "mesh@2") for n in seconds if n.startswith("mesh@") and n != "mesh@2"]
+        print(f"{r + 1:>5} " + "  ".join(f"{label}: {seconds[x] / seconds[y]:.3f}" for label, x, y in ratios if x in seconds and y in seconds))
 
 
 if __name__ == "__main__":

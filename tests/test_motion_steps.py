@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from farm_fixtures import api_farm  # noqa: F401
 from geometry_kernels import closest_of, device, ref_triangles
 
 import kernels
@@ -123,6 +124,17 @@ def test_bad_steps_are_refused_by_their_field(bad):
     with pytest.raises(SceneError) as e:
         validate_scene(d)
     assert any("camera.shutter.steps" in m for m in e.value.messages), e.value.messages
+
+
+def test_bad_steps_are_a_422_over_http(api_farm):  # noqa: F811
+    import httpx
+
+    d = turning(4, BOX)
+    d["camera"]["shutter"]["steps"] = 65
+    with httpx.Client(base_url=api_farm.url, timeout=30) as http:
+        r = http.post("/v1/jobs", json=d)
+    assert r.status_code == 422, r.text
+    assert any(e.startswith("camera.shutter.steps") for e in r.json()["errors"]), r.json()
 
 
 def rotating_triangles(rng, n_static=200, n_moving=150, k=4):
