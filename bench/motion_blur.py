@@ -147,7 +147,10 @@ def main() -> None:
         stills[name] = scene_at(validate_scene(scene(a.triangles, a.spheres, a.spp, a.size, sh, pan, mesh, a.travel, k)), 2)
     samples = a.size * a.size * a.spp
     print(f"{a.triangles} static triangles (about), {a.spheres} spheres, {a.size}x{a.size} at {a.spp} spp")
-    print(f"{'round':>5} {'render':>8} {'render s':>8} {'Msamples/s':>11} {'CPU s':>7} {'prepare s':>9}  (render s: after the BVH and uploads)")
+    print(
+        f"{'round':>5} {'render':>8} {'render s':>8} {'Msamples/s':>11} {'CPU s':>7} {'prepare s':>9}"
+        "  (render s: after the BVH and uploads)"
+    )
     for r in range(a.rounds):
         seconds = {}
         for name, still in stills.items():
@@ -156,11 +159,15 @@ def main() -> None:
             _, total = render_frame(still, timings=timings)
             render_s = total - timings["prepare_seconds"]
             seconds[name] = render_s
-            print(f"{r + 1:>5} {name:>8} {render_s:8.2f} {samples / render_s / 1e6:11.3f} {cpu() - c0:7.2f} {timings['prepare_seconds']:9.2f}")
+            print(
+                f"{r + 1:>5} {name:>8} {render_s:8.2f} {samples / render_s / 1e6:11.3f} {cpu() - c0:7.2f} {timings['prepare_seconds']:9.2f}"
+            )
         ratios = [(f"{x}/{y}", x, y) for x, y in (("blur", "still"), ("pan", "still"), ("mesh", "mstill"))]
         ratios += [(f"{n}/mstill", n, "mstill") for n in seconds if n.startswith("mesh@")]
         ratios += [(f"{n}/mesh@2", n, "mesh@2") for n in seconds if n.startswith("mesh@") and n != "mesh@2"]
-        print(f"{r + 1:>5} " + "  ".join(f"{label}: {seconds[x] / seconds[y]:.3f}" for label, x, y in ratios if x in seconds and y in seconds))
+        print(
+            f"{r + 1:>5} " + "  ".join(f"{label}: {seconds[x] / seconds[y]:.3f}" for label, x, y in ratios if x in seconds and y in seconds)
+        )
 
 
 if __name__ == "__main__":

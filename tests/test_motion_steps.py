@@ -288,7 +288,9 @@ def test_rays_at_random_times_hit_the_segments_brute_force_hits():
         at = tris.astype(np.float64).copy()
         at[mt.index] = piecewise(mt.steps, u)
         ts, _, _, _, margin, _ = ref_triangles(o[q : q + 1], d[q : q + 1], at.astype(np.float32))
-        st, graze = ref_spheres(o[q : q + 1].astype(np.float64), d[q : q + 1].astype(np.float64), piecewise(ms.centres, u), piecewise(ms.radii, u))
+        st, graze = ref_spheres(
+            o[q : q + 1].astype(np.float64), d[q : q + 1].astype(np.float64), piecewise(ms.centres, u), piecewise(ms.radii, u)
+        )
         both = np.concatenate([ts, st], 1)
         idx, best, second = closest_of(both)
         near = both <= best[:, None] * (1 + 1e-3) + 1e-6

@@ -278,7 +278,8 @@ def _camera_end(cam: Camera, aspect: float) -> dict[str, np.ndarray]:
 def camera_motion(scene: Scene, ends: Ends | Literal[False] = False) -> dict:
     """The camera's motion over the open shutter (CAMERA_PARAMS' cam_moving and its ends, by name without the
     ``cam_`` prefix): moving 0 and zero vectors when the shutter is closed or the camera holds still, so a
-    still camera runs the kernels' static camera path. ``ends``: `shutter_steps(scene)` if already evaluated (the camera takes its two ends)."""
+    still camera runs the kernels' static camera path. ``ends``: `shutter_steps(scene)` if already evaluated (the
+    camera takes its two ends)."""
     zero = np.zeros(4, np.float32)
     still = {"moving": np.int32(0), **{f"{v}{end}": zero for end in "01" for v in ("eye", "target", "uphint")}}
     both = _ends(scene, ends)

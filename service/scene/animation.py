@@ -279,8 +279,8 @@ class Shutter(ContractModel):
     """When the camera's shutter is open, in frames relative to the frame: frame k sees times [k + open, k + close].
 
     A shutter that is open for a while (close > open) blurs what moves (docs/animation.md: the camera, spheres and
-    triangle shapes, with the path integrator, followed through ``steps`` time steps; anything else that moves while it is open is refused by its field, so that no farm
-    renders a sharp frame that was asked to be blurred).
+    triangle shapes, with the path integrator, followed through ``steps`` time steps; anything else that moves
+    while it is open is refused by its field, so that no farm renders a sharp frame that was asked to be blurred).
     """
 
     open: float = Field(default=0.0, ge=-1.0, le=1.0, description="when the shutter opens, in frames relative to the frame (e.g. -0.25)")

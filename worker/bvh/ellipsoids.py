@@ -86,7 +86,9 @@ class MovingSpheres:
     @classmethod
     def two_steps(cls, index, c0, r0, c1, r1) -> MovingSpheres:
         """Spheres moving linearly from (c0, r0) at the shutter's open to (c1, r1) at its close."""
-        return cls(np.asarray(index, np.int64), np.stack([c0, c1]).astype(np.float64), np.stack([r0, r1]).astype(np.float64), np.array([0.0, 1.0]))
+        return cls(
+            np.asarray(index, np.int64), np.stack([c0, c1]).astype(np.float64), np.stack([r0, r1]).astype(np.float64), np.array([0.0, 1.0])
+        )
 
     def __len__(self) -> int:
         return len(self.index)
