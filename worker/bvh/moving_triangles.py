@@ -57,11 +57,8 @@ class MovingTriangles:
     def boxes(self) -> tuple[np.ndarray, np.ndarray]:
         """(lo, hi), each (k (K - 1), 3) float32: the union of each segment's boxes at its two steps, widened by a
         relative 1e-6 of its size and position (the device's float32 interpolation of the vertices rounds within it)."""
-        parts = [self._segment_boxes(j) for j in range(len(self.times) - 1)]
-        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
-
-    def _segment_boxes(self, j: int) -> tuple[np.ndarray, np.ndarray]:
-        a, b = np.asarray(self.steps[j], np.float64), np.asarray(self.steps[j + 1], np.float64)
+        steps = np.asarray(self.steps, np.float64)
+        a, b = steps[:-1].reshape(-1, 3, 3), steps[1:].reshape(-1, 3, 3)  # every segment's two steps, segment-major
         corners = [a[:, 0], a[:, 1], a[:, 2], b[:, 0], b[:, 1], b[:, 2]]  # element-wise: no small-axis reductions
         lo, hi = corners[0].copy(), corners[0].copy()
         for c in corners[1:]:
@@ -69,7 +66,8 @@ class MovingTriangles:
             np.maximum(hi, c, out=hi)
         size = np.maximum(np.abs(lo), np.abs(hi))
         slack = 1e-6 * (np.maximum(np.maximum(size[:, 0], size[:, 1]), size[:, 2]) + np.max(hi - lo, axis=1))[:, None]
-        lo, hi = lo - slack, hi + slack
+        lo -= slack
+        hi += slack
         return np.nextafter(lo.astype(np.float32), np.float32(-np.inf)), np.nextafter(hi.astype(np.float32), np.float32(np.inf))
 
     @staticmethod
@@ -86,24 +84,20 @@ class MovingTriangles:
         first step, their changes to its second, the kind, the triangle's id and the segment's time interval."""
         from .ellipsoids import segment_interval
 
-        rec = np.zeros(((len(self.times) - 1) * len(self), REC_WORDS), np.float32)
-        if not len(self):
-            return rec
-        edges = []
-        for step in self.steps:
-            a = np.asarray(step, np.float32).astype(np.float64)
-            edges.append(np.stack([a[:, 0], a[:, 1] - a[:, 0], a[:, 2] - a[:, 0]], 1))  # v0, e1, e2
-        n = len(self)
-        for j in range(len(self.times) - 1):
-            seg = rec[j * n : (j + 1) * n]
-            ea, eb = edges[j], edges[j + 1]
-            for q, name in enumerate(("v0", "e1", "e2")):
-                seg[:, _W[f"{name}_x"] : _W[f"{name}_x"] + 3] = ea[:, q]
-                seg[:, _W[f"d{name}_x"] : _W[f"d{name}_x"] + 3] = eb[:, q] - ea[:, q]
-            seg[:, _W["t_lo"] : _W["t_lo"] + 3] = segment_interval(self.times, j)
-        rec[:, _W["kind"]] = layout.LANE_RECORDS["LANE_MOVING_TRIANGLE"]
-        rec[:, _W["id"]] = np.tile(np.asarray(self.index, np.int32), len(self.times) - 1).view(np.float32)
-        return rec
+        segments, n = len(self.times) - 1, len(self)
+        rec = np.zeros((segments, n, REC_WORDS), np.float32)
+        if not n:
+            return rec.reshape(-1, REC_WORDS)
+        v = np.asarray(self.steps, np.float32).astype(np.float64)  # (K, n, 3, 3): the device's float32 vertices
+        edges = np.stack([v[:, :, 0], v[:, :, 1] - v[:, :, 0], v[:, :, 2] - v[:, :, 0]], 2)  # (K, n, 3: v0 e1 e2, xyz)
+        start, change = edges[:-1], edges[1:] - edges[:-1]
+        for q, name in enumerate(("v0", "e1", "e2")):
+            rec[:, :, _W[f"{name}_x"] : _W[f"{name}_x"] + 3] = start[:, :, q]
+            rec[:, :, _W[f"d{name}_x"] : _W[f"d{name}_x"] + 3] = change[:, :, q]
+        rec[:, :, _W["t_lo"] : _W["t_lo"] + 3] = np.stack([segment_interval(self.times, j) for j in range(segments)])[:, None, :]
+        rec[:, :, _W["kind"]] = layout.LANE_RECORDS["LANE_MOVING_TRIANGLE"]
+        rec[:, :, _W["id"]] = np.asarray(self.index, np.int32).view(np.float32)[None, :]
+        return rec.reshape(-1, REC_WORDS)
 
 
 def static_tree_input(n_triangles: int, leaving: np.ndarray, pairs: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
