@@ -7899,11 +7899,11 @@ components:
         close].
 
 
-        A shutter that is open for a while (close > open) blurs what moves (docs/animation.md: spheres, with the
+        A shutter that is open for a while (close > open) blurs what moves (docs/animation.md: the camera, spheres and
 
-        path integrator; anything else that moves while it is open is refused by its field, so that no farm
+        triangle shapes, with the path integrator, followed through ``steps`` time steps; anything else that moves
 
-        renders a sharp frame that was asked to be blurred).'
+        while it is open is refused by its field, so that no farm renders a sharp frame that was asked to be blurred).'
       properties:
         open:
           default: 0.0
@@ -7919,6 +7919,18 @@ components:
           minimum: -1.0
           title: Close
           type: number
+        steps:
+          anyOf:
+          - maximum: 64
+            minimum: 2
+            type: integer
+          - type: 'null'
+          default: null
+          description: 'motion blur''s time steps per frame (2..64): the animation is evaluated at this many evenly spaced
+            times over the open shutter and what moves goes linearly between consecutive steps (multi-segment linear motion
+            blur; docs/animation.md). Default: chosen per frame, the fewest steps (2 for a linear motion, at most 16) for
+            which every moving shape''s path stays within 1e-3 of its size of the chords (turns, cubic tracks)'
+          title: Steps
       title: Shutter
       type: object
     Sphere:
