@@ -327,3 +327,17 @@ def test_an_inline_meshs_transform_and_emission_are_animated_and_checked_by_thei
     overshoot = r"animation.tracks\[0\]: at frame 3, shapes\[3\].transform: the steps compose to a matrix entry of 1.41667e\+06"
     with pytest.raises(SceneError, match=overshoot):
         validate_scene(scene)
+
+
+def test_bad_shutter_steps_are_a_422_over_http(api_farm):  # noqa: F811
+    """camera.shutter.steps (tests/test_motion_steps.py) outside 2..64 is refused by the API, naming the field."""
+    import httpx
+
+    from tests.test_motion_steps import BOX, turning
+
+    d = turning(4, BOX)
+    d["camera"]["shutter"]["steps"] = 65
+    with httpx.Client(base_url=api_farm.url, timeout=30) as http:
+        r = http.post("/v1/jobs", json=d)
+    assert r.status_code == 422, r.text
+    assert any(e.startswith("camera.shutter.steps") for e in r.json()["errors"]), r.json()

@@ -4,7 +4,7 @@ kernels/scene/scene_data.cl: surface_at_time).
 
 * The default K: 2 for a translation, enough steps for a turn that the chords stay within the tolerance of the
   shape's size (brute force over the path), the cap for a half turn; an explicit value overrides; bad values are
-  refused naming camera.shutter.steps.
+  refused naming camera.shutter.steps (over HTTP: tests/test_animation.py, whose module has the API farm).
 * The BVH's segment primitives: every (triangle or sphere, segment) is in a leaf whose box holds it at both of its
   steps and mid-segment, its record says its time interval (brute force over the tree).
 * Rays at random times hit what brute force over the piecewise-linear motion hits.
@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from farm_fixtures import api_farm  # noqa: F401
 from geometry_kernels import closest_of, device, ref_triangles
 
 import kernels
@@ -117,6 +116,15 @@ def test_the_default_steps_follow_the_turn():
     assert shutter_steps(scene_at(validate_scene(turning(4, BOX, shutter=(0.0, 0.0))), FRAME)) is None
 
 
+def test_a_swing_back_to_where_it_was_at_the_close_still_moves():
+    """A box that slides out and back within the shutter (the same place at its open and close) blurs."""
+    d = turning(16, BOX, shutter=(-1.0, 1.0))
+    d["animation"]["tracks"][0]["keys"] = [{"frame": f, "value": {"translate": [x, 0, 0]}} for f, x in ((1, 0.0), (2, 1.0), (3, 0.0))]
+    assert frame_steps(d) > 2  # the kink at the middle
+    sharp = render({**d, "camera": {**d["camera"], "shutter": {"open": 0.0, "close": 0.0}}})
+    assert np.abs(render(d) - sharp).max() > 0.1
+
+
 @pytest.mark.parametrize("bad", [1, 0, 65, 2.5, "4", True])
 def test_bad_steps_are_refused_by_their_field(bad):
     d = turning(4, BOX)
@@ -124,17 +132,6 @@ def test_bad_steps_are_refused_by_their_field(bad):
     with pytest.raises(SceneError) as e:
         validate_scene(d)
     assert any("camera.shutter.steps" in m for m in e.value.messages), e.value.messages
-
-
-def test_bad_steps_are_a_422_over_http(api_farm):  # noqa: F811
-    import httpx
-
-    d = turning(4, BOX)
-    d["camera"]["shutter"]["steps"] = 65
-    with httpx.Client(base_url=api_farm.url, timeout=30) as http:
-        r = http.post("/v1/jobs", json=d)
-    assert r.status_code == 422, r.text
-    assert any(e.startswith("camera.shutter.steps") for e in r.json()["errors"]), r.json()
 
 
 def rotating_triangles(rng, n_static=200, n_moving=150, k=4):

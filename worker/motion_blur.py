@@ -33,7 +33,7 @@ import numpy as np
 from service.scene import Scene
 from service.scene.camera import Camera
 from service.scene.shapes import Sphere
-from service.scene.timeline import scene_at_time, shutter_open, targets_of, track_values
+from service.scene.timeline import motion_problem, scene_at_time, shutter_open, targets_of, track_values
 
 from .bvh.ellipsoids import MovingSpheres
 from .bvh.moving_triangles import MovingTriangles
@@ -98,6 +98,12 @@ def shutter_steps(scene: Scene, triangles: np.ndarray | None = None, shape_of_tr
     moving = [
         i for i, (s0, s1) in enumerate(zip(at_open.shapes, at_close.shapes, strict=True)) if not np.array_equal(s0.matrix(), s1.matrix())
     ]
+    # a shape back where it was at the close (a swing, a full turn) moves in between: its transform track's values
+    # over the shutter say so (what the contract refuses to move, an emitter or an ellipsoid, it checks at the ends)
+    animated = [i for i in range(len(scene.shapes)) if i not in moving and motion_problem(scene.shapes[i], scene.shapes[i]) is None]
+    for i, m in _matrices_at(scene, animated, np.linspace(0.0, 1.0, PROBE_INTERVALS + 1)).items():
+        if not np.all(m == m[0]):
+            moving.append(i)
     k = shutter.steps or auto_steps(scene, moving, triangles, shape_of_triangle)
     u = np.linspace(0.0, 1.0, k)
     matrices = _matrices_at(scene, moving, u)
