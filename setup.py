@@ -12,6 +12,13 @@ setup(
             extra_compile_args=["-O3", "-std=c99", "-fno-math-errno", "-pthread"],
             extra_link_args=["-pthread"],  # the builder's threads (worker/bvh/_build.c)
         ),
+        # the BVH refit of a sequence's moved frames (worker/bvh/refit.py), against the same layout header
+        Extension(
+            "worker.bvh._refit",
+            sources=["worker/bvh/_refit.c"],
+            depends=["worker/bvh/bvh_layout.h"],
+            extra_compile_args=["-O3", "-std=c99", "-fno-math-errno"],
+        ),
         # the OBJ reader's scanner (service/scene/meshfile.py falls back to numpy without it)
         Extension(
             "service.scene._objscan",

@@ -385,7 +385,7 @@ def status(
             out.print(
                 f"  frames {j['frames_done']}/{j['frames']} done (frames {j['frame_start']}-{last}"
                 + (f"x{j['frame_step']}" if j["frame_step"] != 1 else "")
-                + f", {j['frame_tiles']} tiles each; BVH builds {j['bvh_builds']})",
+                + f", {j['frame_tiles']} tiles each; BVH builds {j['bvh_builds']}, refits {j.get('bvh_refits', 0)})",
                 highlight=False,
             )
         pc = j.get("photon_counts")

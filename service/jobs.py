@@ -165,6 +165,9 @@ class Job(BaseModel):
     bvh_builds: int = Field(
         default=0, description="BVH builds the workers made for it (one per worker when only the camera or materials move)"
     )
+    bvh_refits: int = Field(
+        default=0, description="BVHs the workers refit for it: frames whose shapes moved, the tree of an earlier frame refit to them"
+    )
 
     @property
     def progress(self) -> float:
@@ -226,6 +229,7 @@ class WorkerInfo(BaseModel):
     )
     hung_recoveries: int = Field(default=0, description="hung renders it abandoned, each time on a fresh device context")
     bvh_builds: int = Field(default=0, description="BVHs built (a sequence whose geometry does not move: one for all its frames)")
+    bvh_refits: int = Field(default=0, description="BVHs refit instead of built (sequence frames whose shapes moved)")
 
 
 class AssetInfo(BaseModel):

@@ -119,6 +119,12 @@ class Settings(BaseSettings):
         "jobs that require tags go only to workers with every one of them",
     )
     scene_cache_size: int = Field(default=4, ge=1, description="scenes (with BVHs) a worker keeps resident")
+    bvh_refit_max_sah_ratio: float = Field(
+        default=1.5,
+        ge=1.0,
+        description="a sequence frame whose shapes moved refits the previous frame's BVH, unless the refit tree's SAH cost "
+        "is above this many times the last built tree's: then it builds a new one (docs/animation.md)",
+    )
     upload_batch_tiles: int = Field(
         default=8,
         ge=1,

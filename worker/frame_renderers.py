@@ -6,7 +6,10 @@ itself (``scene_at(scene, k)``, the one evaluation every still path uses), so
 the farm's frame k is the in-process still render of that scene. Each
 frame's renderer takes its BVH from the worker's `GeometryCache`: a frame
 whose geometry did not move (camera-only or material-only animation) builds
-none; only the scene buffers (camera, materials, lights) are uploaded again.
+none; only the scene buffers (camera, materials, lights) are uploaded again. A
+frame whose shapes moved refits the resident tree of the same primitives
+(worker/resident_geometry.py), or builds one when the refit tree would be too
+slow to trace or the primitives changed.
 Frames are handed out in order, so a couple of renderers in an LRU suffice.
 """
 
@@ -27,6 +30,13 @@ if TYPE_CHECKING:
     from .render import SceneRenderer
 
 log = logging.getLogger("clfarm.worker")
+
+
+def bvh_outcome(r: SceneRenderer) -> str:
+    """What a frame's BVH cost, as the worker logs it: "BVH refit (N ms)", "BVH built (N ms)", "BVH reused"."""
+    if r.bvh_refit:
+        return f"BVH refit ({1000 * r.bvh_seconds:.0f} ms)"
+    return f"BVH built ({1000 * r.bvh_seconds:.0f} ms)" if r.bvh_built else "BVH reused"
 
 
 def is_sequence(scene: Scene) -> bool:
@@ -76,9 +86,7 @@ class FrameRenderers:
             r = SceneRenderer(
                 scene_at(self.scene, frame, self.limits), self.assets, self.device, geometry_cache=self.geometry, **self.renderer_options
             )
-            log.info(
-                "job %s frame %d: ready in %.2f s (%s)", self.job_id, frame, r.prepare_seconds, "BVH built" if r.bvh_built else "BVH reused"
-            )
+            log.info("job %s frame %d: ready in %.2f s (%s)", self.job_id, frame, r.prepare_seconds, bvh_outcome(r))
             return r
 
         return self._renderers.get(str(frame), build)

@@ -16,7 +16,7 @@ job's scene.
   sequence's frames each get a renderer (`frame_renderers`) whose BVH comes
   from a cache keyed by geometry content, so a camera-only or material-only
   animation builds one BVH per worker (``bvh_builds`` in the heartbeat and
-  the job).
+  the job), and a frame whose shapes moved refits it (``bvh_refits``).
 * Uploads finished tiles from a background thread while the next one
   renders (one upload in flight), so the device does not wait on HTTP; up
   to ``upload_batch_tiles`` finished tiles of a job go in one request (a
@@ -184,7 +184,7 @@ class Worker:
         self.api = ApiClient(s.url, s.worker_token or s.token, s.asset_cache_dir, s.backoff_max_seconds)
         self.cache: SceneCache = SceneCache(s.scene_cache_size)
         self.bvh_stats = SharingStats()
-        self.geometry: GeometryCache = GeometryCache(2)  # sequences' BVHs by geometry content
+        self.geometry: GeometryCache = GeometryCache(2, s.bvh_refit_max_sah_ratio)  # sequences' BVHs by geometry content
         self.stopping = threading.Event()
         self.current: _InFlight | None = None  # being rendered
         self.pending: list[_Rendered] = []  # rendered, waiting to be uploaded (a batch being gathered)
@@ -314,6 +314,7 @@ class Worker:
             "samples_rendered": self.samples_rendered,
             "render_seconds": repr(self.render_seconds),
             "bvh_builds": self.geometry.builds + self._still_bvh_builds,
+            "bvh_refits": self.geometry.refits,
         }
 
     def _lease_loop(self) -> None:
@@ -465,12 +466,12 @@ class Worker:
         self._count_bvh_build(job_id)
         return renderer, tile_grid(scene.film)
 
-    def _count_bvh_build(self, job_id: str) -> None:
-        """The job's ``bvh_builds`` (a statistic: not worth waiting for Redis over)."""
+    def _count_bvh_build(self, job_id: str, refit: bool = False) -> None:
+        """The job's ``bvh_builds`` or ``bvh_refits`` (a statistic: not worth waiting for Redis over)."""
         try:
-            self.queue.count_bvh_build(job_id)
+            self.queue.count_bvh_build(job_id, refit=refit)
         except redis.RedisError as e:
-            log.debug("could not count a BVH build of job %s (%s)", job_id, e)
+            log.debug("could not count a BVH %s of job %s (%s)", "refit" if refit else "build", job_id, e)
 
     def _photon_pass(self, job_id: str, pass_index: int):
         """A pass's photon map, fetched from the API (the renderer loads it once per job)."""
@@ -640,9 +641,9 @@ class Worker:
         builds = self.cache.builds
         self.cache = SceneCache(self.settings.scene_cache_size)
         self.cache.builds = builds  # scenes_built counts this process's builds
-        geometry_builds = self.geometry.builds
-        self.geometry = GeometryCache(2)  # its BVHs live on the old context too
-        self.geometry.builds = geometry_builds
+        geometry_builds, geometry_refits = self.geometry.builds, self.geometry.refits
+        self.geometry = GeometryCache(2, self.settings.bvh_refit_max_sah_ratio)  # its BVHs live on the old context too
+        self.geometry.builds, self.geometry.refits = geometry_builds, geometry_refits
         try:
             self.device = open_device(self.settings)
         except Exception:
@@ -653,10 +654,12 @@ class Worker:
     def _frame_renderer(self, frames: FrameRenderers, task: Task):
         """The renderer of the frame a sequence's tile task belongs to (its BVH counted when built)."""
         frame, _ = frames.frame_of(task.tile)
-        before = self.geometry.builds
+        before, refits = self.geometry.builds, self.geometry.refits
         renderer = frames.renderer(frame)
         if self.geometry.builds > before:
             self._count_bvh_build(task.job)
+        if self.geometry.refits > refits:
+            self._count_bvh_build(task.job, refit=True)
         return renderer
 
     def _render_tile(self, renderer, grid, task: Task, should_stop, on_pass):

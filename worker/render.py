@@ -24,6 +24,7 @@ to the frame in grid order, so the image does not depend on the lane count.
 from __future__ import annotations
 
 import copy
+import functools
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -46,6 +47,8 @@ from .bvh_sharing import BvhShare, SharingStats, build_or_fetch
 from .film import SampleBuffers, TileFilm
 from .integrators import make_integrator
 from .integrators.bdpt import BidirectionalTracer
+from . import resident_geometry
+from .bvh.refit import topology_key
 from .scene_cache import GeometryCache, geometry_key
 from .scene_compile import GeometryInput, compile_scene
 from .scene_device import SceneBuffers
@@ -75,9 +78,10 @@ class SceneRenderer:
         geometry_cache: GeometryCache | None = None,
     ):
         """``geometry_cache``: where a resident BVH of the same geometry content is taken from (a
-        sequence's frames); ``bvh_built`` says whether this renderer made one (built it, or fetched it
-        from ``bvh_share``: worker/bvh_sharing.py). ``on_prepare(phase, step, steps)`` hears each
-        preparation step as it begins."""
+        sequence's frames), or one of the same topology is refit from (worker/resident_geometry.py);
+        ``bvh_built`` says whether this renderer made one (built it, or fetched it from ``bvh_share``:
+        worker/bvh_sharing.py), ``bvh_refit`` whether it refit one, ``bvh_seconds`` what that took.
+        ``on_prepare(phase, step, steps)`` hears each preparation step as it begins."""
         t0 = time.perf_counter()
         # The preparation's steps, reported as they begin (a worker shows its job's
         # `preparing` stage with them): meshes and textures, BVH and upload, programs.
@@ -105,7 +109,7 @@ class SceneRenderer:
             started.update(cache=cache, key=key, cached=cached)
             if cached is None:
                 # (or fetches it: a BVH another worker built for the same geometry; worker/bvh_sharing.py)
-                started["build"] = pool.submit(
+                build = functools.partial(
                     build_or_fetch,
                     g.triangles,
                     g.spheres,
@@ -117,6 +121,17 @@ class SceneRenderer:
                     moving_triangles=g.moving_triangles,
                     disks=g.disks,
                 )
+                if cache is None:
+                    started["build"] = pool.submit(build)
+                    return
+                # a sequence's frame: refit a resident tree of the same primitives, or build (and keep) one
+                topology = started["topology"] = topology_key(g.triangles, g.spheres, g.parallelograms)
+                source = cache.latest(lambda item: item.topology == topology)
+                if source is None:
+                    started["build"] = pool.submit(resident_geometry.built, build)
+                else:
+                    refit = resident_geometry.refit_or_build
+                    started["build"] = pool.submit(refit, source, g.triangles, g.spheres, g.parallelograms, cache.max_sah_ratio, build)
 
         try:
             self.compiled = cs = compile_scene(scene, assets, on_geometry=start_geometry)
@@ -127,19 +142,33 @@ class SceneRenderer:
             cs.tri_uvs = self.scene_buffers.uvs_view
             cached = started["cached"]
             self.bvh_built = cached is None
+            self.bvh_refit = False
+            self.bvh_seconds = 0.0
+            prepared: resident_geometry.PreparedGeometry | None = None
             if cached is not None:
-                self.geometry, self.device_geometry = cached
+                self.geometry, self.device_geometry = cached.geometry, cached.device
+            elif started["cache"] is not None:
+                prepared = started.pop("build").result()  # (the future holds the builder's input)
+                self.geometry = prepared.geometry
+                self.bvh_refit = prepared.refit is not None
+                self.bvh_built = not self.bvh_refit
+                self.bvh_seconds = prepared.seconds
             else:
-                self.geometry = started["build"].result()
-                started.pop("build")  # (the future holds the builder's input)
+                self.geometry = started.pop("build").result()
+                self.bvh_seconds = self.geometry.build_seconds
         finally:
             pool.shutdown(wait=True)
         cs.triangles = self.scene_buffers.triangles_view
-        if cached is None:
+        if prepared is not None:
+            # a refit tree on a device of its own memory: only its changed ranges are written
+            self.device_geometry = resident_geometry.upload(prepared, self.device, cs.alpha_masks)
+            item = resident_geometry.ResidentGeometry(
+                self.geometry, self.device_geometry, started["topology"], prepared.sah, prepared.built_sah, prepared.refits
+            )
+            started["cache"].put(started["key"], item, refit=self.bvh_refit)
+        elif cached is None:
             # the host BVH arrays let go one by one as they are uploaded: no second copy of both
             self.device_geometry = self.geometry.upload(self.device, cs.alpha_masks, drop_host=True)
-            if started["cache"] is not None:
-                started["cache"].put(started["key"], (self.geometry, self.device_geometry))
         self.max_tile = scene.film.tile_size
         # PoCL spends ~0.7 ms per enqueue: passes get at least MIN_PASS_ITEMS samples
         # (32 spp for a 32x32 tile, ~12 ms of the path tracer on one core here), which

@@ -7,7 +7,9 @@ comes back.
 
 A sequence's frames are scenes of their own (``scene_at(scene, k)``), but
 their geometry is keyed by its content (`geometry_key`, `GeometryCache`), not
-by the frame: only a frame whose geometry moved builds a BVH.
+by the frame: only a frame whose geometry moved prepares a BVH, and one whose
+shapes moved without changing the primitives refits the resident tree
+(worker/resident_geometry.py) instead of building one.
 """
 
 from __future__ import annotations
@@ -61,15 +63,25 @@ def geometry_key(triangles, spheres, parallelograms) -> str:
 
 
 class GeometryCache(Generic[R]):
-    """Prepared geometry (a BVH and its device buffers) by `geometry_key`, least recently used first out.
+    """Prepared geometry (worker/resident_geometry.py: a BVH and its device buffers) by `geometry_key`,
+    least recently used first out.
 
-    ``builds`` counts the BVHs built: a camera-only or material-only sequence
-    builds one per worker, whatever its number of frames."""
+    ``builds`` counts the BVHs built: a camera-only or material-only sequence builds one per
+    worker, whatever its number of frames; ``refits`` the BVHs refit from a resident one of the
+    same topology (a frame whose shapes moved), which a refit tree's SAH cost above
+    ``max_sah_ratio`` times the last build's turns into a build (setting
+    ``bvh_refit_max_sah_ratio``; default: the settings')."""
 
-    def __init__(self, capacity: int = 2):
+    def __init__(self, capacity: int = 2, max_sah_ratio: float | None = None):
+        if max_sah_ratio is None:
+            from service.settings import get_settings
+
+            max_sah_ratio = get_settings().bvh_refit_max_sah_ratio
         self.capacity = max(1, capacity)
+        self.max_sah_ratio = float(max_sah_ratio)
         self._items: OrderedDict[str, R] = OrderedDict()
         self.builds = 0
+        self.refits = 0
 
     def lookup(self, key: str) -> R | None:
         item = self._items.get(key)
@@ -77,9 +89,18 @@ class GeometryCache(Generic[R]):
             self._items.move_to_end(key)
         return item
 
-    def put(self, key: str, item: R) -> None:
-        self.builds += 1
+    def latest(self, match: Callable[[R], bool]) -> R | None:
+        """The most recently used item that ``match``es (a refit's source: the same topology)."""
+        return next((item for item in reversed(self._items.values()) if match(item)), None)
+
+    def put(self, key: str, item: R, refit: bool = False) -> None:
+        """Keep ``item``, counted as a refit or a build."""
+        if refit:
+            self.refits += 1
+        else:
+            self.builds += 1
         self._items[key] = item
+        self._items.move_to_end(key)
         while len(self._items) > self.capacity:
             self._items.popitem(last=False)
 

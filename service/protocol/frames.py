@@ -107,8 +107,8 @@ class Frames:
         status, n = self.scripts.retry_frame(args=[self.prefix, job_id, int(index)])
         return status, int(n)
 
-    def count_bvh_build(self, job_id: str) -> None:
-        """A worker built a BVH for this job (`Job.bvh_builds`)."""
+    def count_bvh_build(self, job_id: str, refit: bool = False) -> None:
+        """A worker built a BVH for this job (`Job.bvh_builds`), or refit one (`Job.bvh_refits`)."""
         key = f"{self.prefix}:job:{job_id}"
         if self.r.exists(key):
-            self.r.hincrby(key, "bvh_builds", 1)
+            self.r.hincrby(key, "bvh_refits" if refit else "bvh_builds", 1)

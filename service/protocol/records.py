@@ -106,6 +106,7 @@ def job_from(h: dict, log: list[str], blocklist: list[str], tiles_hash: dict | N
         frame_tiles=int(h.get("frame_tiles") or 0),
         frames_done=int(h.get("frames_done") or 0),
         bvh_builds=int(h.get("bvh_builds") or 0),
+        bvh_refits=int(h.get("bvh_refits") or 0),
     )
 
 
@@ -144,4 +145,5 @@ def worker_from(wid: str, score: float, h: dict, now: float, lease_ms: int, mark
         state=state or (WorkerState.busy if busy else WorkerState.idle),
         hung_recoveries=int(h.get("hung_recoveries", 0)),
         bvh_builds=int(h.get("bvh_builds", 0)),
+        bvh_refits=int(h.get("bvh_refits", 0)),
     )

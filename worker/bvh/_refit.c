@@ -1,0 +1,370 @@
+/*
+ * clfarm BVH refit: a tree that _build.c wrote, moved to new vertex positions without
+ * building it again (worker/bvh/refit.py is the manual).
+ *
+ *   refit(nodes, prims, root, packet_width, triangles, spheres, nodes_out, prims_out)
+ *     nodes, prims:   the source tree's float32 buffers (read only)
+ *     triangles:      float32, n*9 values: the new frame's triangles, same count and order
+ *     spheres:        float32, m*4 values: the new frame's spheres (cx cy cz r), same count and order
+ *     nodes_out, prims_out: writable float32 buffers of the sources' sizes
+ *   The node order, the child references, the leaf codes and the primitive order within
+ *   every leaf are the source's; every lane's primitive data (triangle v0 e1 e2,
+ *   parallelogram p0 e1 e2 dk, sphere centre, radius, tolerance base) is computed again
+ *   from the new vertices exactly as _build.c's write_lane computes it, and every child
+ *   box bottom-up: a leaf's from its primitives' boxes (as build_tree's refs), an inner
+ *   child's as the union of its own children's. Nodes are visited from the last to the
+ *   first: the builder gives children larger indices than their parents.
+ *   Returns a dict: prim_spans, node_spans (bytes of int64 pairs: the [start, end) float
+ *   ranges of prims_out and nodes_out that differ from the source's, merged), and
+ *   counters (packets_changed, nodes_changed, leaves, lanes).
+ *
+ *   sah_cost(nodes, root, packet_width, packet_cost) -> float
+ *     The tree's SAH cost in the builder's units: a node test costs 1, a leaf packet
+ *     packet_cost, each weighted by its box's surface area relative to the root's.
+ *
+ * One pass over the nodes and one over the lanes, on the calling thread, without the GIL.
+ * The tree is checked as it is read (child references, leaf codes, primitive ids in
+ * range; no record lanes): a tree that is not the builder's is a ValueError, not a fault.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "bvh_layout.h"
+#define WIDE BVH_WIDE
+#define NODE_FLOATS BVH_NODE_FLOATS
+#define EMPTY_REF ((int32_t)BVH_EMPTY_REF)
+
+typedef struct {
+    float lo[3], hi[3];
+} Box;
+
+static const int LO_ROW[3] = {BVH_NODE_LO_X, BVH_NODE_LO_Y, BVH_NODE_LO_Z};
+static const int HI_ROW[3] = {BVH_NODE_HI_X, BVH_NODE_HI_Y, BVH_NODE_HI_Z};
+
+static inline int32_t as_i32(float f) { int32_t i; memcpy(&i, &f, 4); return i; }
+static inline float as_f32(int32_t i) { float f; memcpy(&f, &i, 4); return f; }
+
+static inline void box_empty(Box *b) {
+    for (int a = 0; a < 3; a++) { b->lo[a] = INFINITY; b->hi[a] = -INFINITY; }
+}
+static inline void box_point(Box *b, const float *p) {
+    for (int a = 0; a < 3; a++) {
+        if (p[a] < b->lo[a]) b->lo[a] = p[a];
+        if (p[a] > b->hi[a]) b->hi[a] = p[a];
+    }
+}
+static inline void box_grow(Box *b, const Box *c) {
+    for (int a = 0; a < 3; a++) {
+        if (c->lo[a] < b->lo[a]) b->lo[a] = c->lo[a];
+        if (c->hi[a] > b->hi[a]) b->hi[a] = c->hi[a];
+    }
+}
+static inline double box_area(const Box *b) { /* _build.c's box_area */
+    double dx = (double)b->hi[0] - b->lo[0], dy = (double)b->hi[1] - b->lo[1], dz = (double)b->hi[2] - b->lo[2];
+    if (dx < 0 || dy < 0 || dz < 0) return 0.0;
+    return dx * dy + dy * dz + dz * dx;
+}
+
+static inline void slot_box(const float *nd, int c, Box *b) {
+    for (int a = 0; a < 3; a++) { b->lo[a] = nd[LO_ROW[a] + c]; b->hi[a] = nd[HI_ROW[a] + c]; }
+}
+static inline void set_slot_box(float *nd, int c, const Box *b) {
+    for (int a = 0; a < 3; a++) { nd[LO_ROW[a] + c] = b->lo[a]; nd[HI_ROW[a] + c] = b->hi[a]; }
+}
+static inline int32_t child_ref(const float *nd, int c) { return as_i32(nd[BVH_NODE_CHILD + c]); }
+
+/* The union of a node's child boxes: the box its parent holds for it. */
+static void node_box(const float *nd, Box *b) {
+    box_empty(b);
+    for (int c = 0; c < WIDE; c++) {
+        if (child_ref(nd, c) == EMPTY_REF) continue;
+        Box x;
+        slot_box(nd, c, &x);
+        box_grow(b, &x);
+    }
+}
+
+/* (kind, packets, first float) of a leaf reference: build.py's decode_leaf. */
+static void decode_leaf(int32_t ref, int W, int *kind, int *packets, int64_t *first) {
+    uint32_t code = (uint32_t)~ref & 0x7FFFFFFFu;
+    *kind = (int)(code >> LEAF_KIND_SHIFT);
+    *packets = (int)((code >> LEAF_PACKETS_SHIFT) & (LEAF_MAX_PACKETS - 1)) + 1;
+    *first = (int64_t)2 * W * (int64_t)(code & ((1u << LEAF_OFFSET_BITS) - 1u));
+}
+
+static inline int leaf_rows(int kind) { return kind == LEAF_TRI ? TRI_ROWS : kind == LEAF_PAR ? PAR_ROWS : SPH_ROWS; }
+
+/* 2 |p1 + p3 - p0 - p2|_1 rounded up: _build.c's closure_slack, to the bit. */
+static float closure_slack(const float *a, const float *b) {
+    double sum = 0.0;
+    for (int k = 0; k < 3; k++)
+        sum += fabs(((double)a[3 + k] + (double)b[6 + k]) - ((double)a[k] + (double)a[6 + k]));
+    float f = (float)(2.0 * sum);
+    if ((double)f < 2.0 * sum) f = nextafterf(f, INFINITY);
+    return f;
+}
+
+typedef struct {
+    const float *nodes, *prims; /* the source tree */
+    float *nodes_out, *prims_out;
+    int64_t n_nodes, n_prims;   /* floats of prims */
+    int W;
+    const float *tris, *sph;
+    int64_t nt, ns;
+    uint8_t *dirty;             /* per 2W-float unit of prims */
+    int64_t leaves, lanes, packets_changed;
+    const char *error;
+} Refit;
+
+/* Lane l of packet pk again from the new geometry (the lane's ids are the source's),
+ * growing `box` by its primitive's box. _build.c's write_lane and build_tree's ref boxes. */
+static void refit_lane(Refit *R, int kind, float *pk, int l, Box *box) {
+    const int W = R->W;
+    if (kind == LEAF_SPH) {
+        int32_t id = as_i32(pk[SPH_ID_ROW * W + l]);
+        if (id < 0 || id >= R->ns) { R->error = "a sphere id out of range"; return; }
+        if (pk[SPH_RADIUS_ROW * W + l] < 0.0f) { R->error = "a record lane (ellipsoid, moving or disk primitive)"; return; }
+        const float *s = R->sph + (int64_t)id * 4;
+        float r = fabsf(s[3]);
+        float m = fmaxf(fabsf(s[0]), fmaxf(fabsf(s[1]), fabsf(s[2])));
+        for (int a = 0; a < 3; a++) pk[(SPH_C_X_ROW + a) * W + l] = s[a];
+        pk[SPH_RADIUS_ROW * W + l] = r;
+        pk[SPH_TOLBASE_ROW * W + l] = r * (r + m);
+        for (int a = 0; a < 3; a++) {
+            float lo = nextafterf(s[a] - r, -INFINITY), hi = nextafterf(s[a] + r, INFINITY);
+            if (lo < box->lo[a]) box->lo[a] = lo;
+            if (hi > box->hi[a]) box->hi[a] = hi;
+        }
+    } else if (kind == LEAF_TRI) {
+        int32_t id = as_i32(pk[TRI_ID_ROW * W + l]);
+        if (id < 0 || id >= R->nt) { R->error = "a triangle id out of range"; return; }
+        const float *v = R->tris + (int64_t)id * 9;
+        for (int a = 0; a < 3; a++) {
+            pk[(TRI_V0_X_ROW + a) * W + l] = v[a];
+            pk[(TRI_E1_X_ROW + a) * W + l] = v[3 + a] - v[a];
+            pk[(TRI_E2_X_ROW + a) * W + l] = v[6 + a] - v[a];
+        }
+        for (int c = 0; c < 3; c++) box_point(box, v + 3 * c);
+    } else {
+        int32_t ia = as_i32(pk[PAR_IDA_ROW * W + l]), ib = as_i32(pk[PAR_IDB_ROW * W + l]);
+        if (ia < 0 || ia >= R->nt || ib < 0 || ib >= R->nt) { R->error = "a parallelogram's triangle id out of range"; return; }
+        const float *a = R->tris + (int64_t)ia * 9, *b = R->tris + (int64_t)ib * 9;
+        for (int k = 0; k < 3; k++) {
+            pk[(PAR_P0_X_ROW + k) * W + l] = a[k];
+            pk[(PAR_E1_X_ROW + k) * W + l] = a[3 + k] - a[k];
+            pk[(PAR_E2_X_ROW + k) * W + l] = b[6 + k] - b[k];
+        }
+        pk[PAR_DK_ROW * W + l] = closure_slack(a, b);
+        for (int c = 0; c < 3; c++) box_point(box, a + 3 * c); /* p0 p1 p2, then p3 */
+        box_point(box, b + 6);
+    }
+}
+
+/* A leaf's packets again (in prims_out, a copy of the source's) and its box. */
+static void refit_leaf(Refit *R, int32_t ref, Box *box) {
+    int kind, packets;
+    int64_t first;
+    decode_leaf(ref, R->W, &kind, &packets, &first);
+    box_empty(box);
+    if (kind > LEAF_PAR) { R->error = "a leaf of unknown kind"; return; }
+    const int rows = leaf_rows(kind);
+    const int64_t size = (int64_t)rows * R->W;
+    if (first + packets * size > R->n_prims) { R->error = "a leaf reaches past the primitives"; return; }
+    for (int p = 0; p < packets && !R->error; p++) {
+        const int64_t at = first + p * size;
+        float *pk = R->prims_out + at;
+        for (int l = 0; l < R->W && !R->error; l++) refit_lane(R, kind, pk, l, box);
+        if (memcmp(pk, R->prims + at, (size_t)size * sizeof(float)) != 0) {
+            R->packets_changed++;
+            for (int64_t u = at / (2 * R->W); u < (at + size) / (2 * R->W); u++) R->dirty[u] = 1;
+        }
+    }
+    R->leaves++;
+    R->lanes += (int64_t)packets * R->W;
+}
+
+/* The [start, end) ranges (in floats, `unit` floats per flag) of the set flags, merged. */
+static PyObject *spans(const uint8_t *flag, int64_t n, int64_t unit) {
+    int64_t count = 0;
+    for (int64_t i = 0; i < n; i++) count += flag[i] && (i == 0 || !flag[i - 1]);
+    PyObject *out = PyBytes_FromStringAndSize(NULL, (Py_ssize_t)(count * 2 * (int64_t)sizeof(int64_t)));
+    if (!out) return NULL;
+    int64_t *v = (int64_t *)PyBytes_AS_STRING(out), k = 0;
+    for (int64_t i = 0; i < n; i++) {
+        if (!flag[i] || (i > 0 && flag[i - 1])) continue;
+        int64_t j = i;
+        while (j < n && flag[j]) j++;
+        v[k++] = i * unit;
+        v[k++] = j * unit;
+    }
+    return out;
+}
+
+static int get_float_buffer(PyObject *obj, Py_buffer *view, const char *what, int writable) {
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, view, flags) < 0) return -1;
+    if (view->itemsize != 4 || (view->format && strcmp(view->format, "f") != 0 && strcmp(view->format, "<f") != 0 && strcmp(view->format, "=f") != 0)) {
+        PyErr_Format(PyExc_TypeError, "%s must be a C-contiguous float32 buffer", what);
+        PyBuffer_Release(view);
+        return -1;
+    }
+    return 0;
+}
+
+static PyObject *py_refit(PyObject *self, PyObject *args, PyObject *kw) {
+    static char *kwlist[] = {"nodes", "prims", "root", "packet_width", "triangles", "spheres", "nodes_out", "prims_out", NULL};
+    PyObject *obj[6];
+    int root, width;
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "OOiiOOOO", kwlist, &obj[0], &obj[1], &root, &width, &obj[2], &obj[3], &obj[4], &obj[5]))
+        return NULL;
+    if (width != 4 && width != 8) return PyErr_Format(PyExc_ValueError, "packet_width must be 4 or 8");
+    static const char *names[6] = {"nodes", "prims", "triangles", "spheres", "nodes_out", "prims_out"};
+    Py_buffer v[6];
+    int got = 0;
+    for (; got < 6; got++)
+        if (get_float_buffer(obj[got], &v[got], names[got], got >= 4) < 0) break;
+    PyObject *result = NULL;
+    if (got < 6) goto done;
+    const int64_t nn_f = v[0].len / 4, np_f = v[1].len / 4;
+    if (nn_f % NODE_FLOATS || np_f % (2 * width) || v[2].len % 36 || v[3].len % 16) {
+        PyErr_Format(PyExc_ValueError, "refit: nodes, prims, triangles or spheres are not whole records");
+        goto done;
+    }
+    if (v[4].len != v[0].len || v[5].len != v[1].len) {
+        PyErr_Format(PyExc_ValueError, "refit: nodes_out and prims_out must be the sizes of nodes and prims");
+        goto done;
+    }
+    Refit R = {0};
+    R.nodes = (const float *)v[0].buf;
+    R.prims = (const float *)v[1].buf;
+    R.nodes_out = (float *)v[4].buf;
+    R.prims_out = (float *)v[5].buf;
+    R.n_nodes = nn_f / NODE_FLOATS;
+    R.n_prims = np_f;
+    R.W = width;
+    R.tris = (const float *)v[2].buf;
+    R.sph = (const float *)v[3].buf;
+    R.nt = v[2].len / 36;
+    R.ns = v[3].len / 16;
+    if (root >= 0 && root >= R.n_nodes) {
+        PyErr_Format(PyExc_ValueError, "refit: the root is not a node of the tree");
+        goto done;
+    }
+    const int64_t units = np_f / (2 * width);
+    R.dirty = (uint8_t *)calloc((size_t)(units > 0 ? units : 1), 1);
+    uint8_t *node_dirty = (uint8_t *)calloc((size_t)(R.n_nodes > 0 ? R.n_nodes : 1), 1);
+    int64_t nodes_changed = 0;
+    if (!R.dirty || !node_dirty) {
+        free(R.dirty);
+        free(node_dirty);
+        PyErr_NoMemory();
+        goto done;
+    }
+    Py_BEGIN_ALLOW_THREADS
+    memcpy(R.prims_out, R.prims, (size_t)np_f * sizeof(float));
+    memcpy(R.nodes_out, R.nodes, (size_t)nn_f * sizeof(float));
+    for (int64_t i = R.n_nodes - 1; i >= 0 && !R.error; i--) {
+        float *nd = R.nodes_out + i * NODE_FLOATS;
+        for (int c = 0; c < WIDE && !R.error; c++) {
+            int32_t ref = child_ref(nd, c);
+            if (ref == EMPTY_REF) continue;
+            Box b;
+            if (ref >= 0) {
+                if (ref <= i || ref >= R.n_nodes) { R.error = "a child reference out of order (not the builder's tree)"; break; }
+                node_box(R.nodes_out + (int64_t)ref * NODE_FLOATS, &b);
+            } else {
+                refit_leaf(&R, ref, &b);
+            }
+            set_slot_box(nd, c, &b);
+        }
+        if (memcmp(nd, R.nodes + i * NODE_FLOATS, NODE_FLOATS * sizeof(float)) != 0) { node_dirty[i] = 1; nodes_changed++; }
+    }
+    if (!R.error && root < 0 && root != EMPTY_REF) {
+        Box b;
+        refit_leaf(&R, root, &b);
+    }
+    Py_END_ALLOW_THREADS
+    if (R.error) {
+        PyErr_Format(PyExc_ValueError, "refit: %s", R.error);
+    } else {
+        PyObject *ps = spans(R.dirty, units, 2 * width), *ns = ps ? spans(node_dirty, R.n_nodes, NODE_FLOATS) : NULL;
+        if (ps && ns)
+            result = Py_BuildValue("{s:N,s:N,s:L,s:L,s:L,s:L}", "prim_spans", ps, "node_spans", ns, "packets_changed",
+                                   (long long)R.packets_changed, "nodes_changed", (long long)nodes_changed, "leaves",
+                                   (long long)R.leaves, "lanes", (long long)R.lanes);
+        else {
+            Py_XDECREF(ps);
+            Py_XDECREF(ns);
+        }
+    }
+    free(R.dirty);
+    free(node_dirty);
+done:
+    for (int i = 0; i < got; i++) PyBuffer_Release(&v[i]);
+    return result;
+}
+
+static PyObject *py_sah_cost(PyObject *self, PyObject *args, PyObject *kw) {
+    static char *kwlist[] = {"nodes", "root", "packet_width", "packet_cost", NULL};
+    PyObject *nodes_obj;
+    int root, width;
+    double packet_cost = 1.0;
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "Oii|d", kwlist, &nodes_obj, &root, &width, &packet_cost)) return NULL;
+    Py_buffer v;
+    if (get_float_buffer(nodes_obj, &v, "nodes", 0) < 0) return NULL;
+    const int64_t nn = v.len / 4 / NODE_FLOATS;
+    const float *nodes = (const float *)v.buf;
+    double cost = 0.0;
+    int kind, packets;
+    int64_t first;
+    if (root == EMPTY_REF) {
+        cost = 0.0;
+    } else if (root < 0) {
+        decode_leaf(root, width, &kind, &packets, &first);
+        cost = packet_cost * packets;
+    } else if (root >= nn) {
+        PyBuffer_Release(&v);
+        return PyErr_Format(PyExc_ValueError, "sah_cost: the root is not a node of the tree");
+    } else {
+        Box rb;
+        node_box(nodes + (int64_t)root * NODE_FLOATS, &rb);
+        double sum = box_area(&rb); /* the root's own test */
+        Py_BEGIN_ALLOW_THREADS
+        for (int64_t i = 0; i < nn; i++) {
+            const float *nd = nodes + i * NODE_FLOATS;
+            for (int c = 0; c < WIDE; c++) {
+                int32_t ref = child_ref(nd, c);
+                if (ref == EMPTY_REF) continue;
+                Box b;
+                slot_box(nd, c, &b);
+                double weight = 1.0;
+                if (ref < 0) {
+                    decode_leaf(ref, width, &kind, &packets, &first);
+                    weight = packet_cost * packets;
+                }
+                sum += box_area(&b) * weight;
+            }
+        }
+        Py_END_ALLOW_THREADS
+        double area = box_area(&rb);
+        cost = area > 0.0 ? sum / area : sum;
+    }
+    PyBuffer_Release(&v);
+    return PyFloat_FromDouble(cost);
+}
+
+static PyMethodDef methods[] = {
+    {"refit", (PyCFunction)(void (*)(void))py_refit, METH_VARARGS | METH_KEYWORDS,
+     "refit(nodes, prims, root, packet_width, triangles, spheres, nodes_out, prims_out) -> dict"},
+    {"sah_cost", (PyCFunction)(void (*)(void))py_sah_cost, METH_VARARGS | METH_KEYWORDS,
+     "sah_cost(nodes, root, packet_width, packet_cost=1.0) -> float"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_refit", "BVH refit and SAH cost (C).", -1, methods};
+
+PyMODINIT_FUNC PyInit__refit(void) { return PyModule_Create(&module); }

@@ -1,0 +1,20 @@
+"""Types of the compiled refit in _refit.c (mypy cannot read a C extension)."""
+
+from typing import Any
+
+import numpy as np
+
+def refit(
+    nodes: np.ndarray,
+    prims: np.ndarray,
+    root: int,
+    packet_width: int,
+    triangles: np.ndarray,
+    spheres: np.ndarray,
+    nodes_out: np.ndarray,
+    prims_out: np.ndarray,
+) -> dict[str, Any]:
+    """``prim_spans`` and ``node_spans`` (bytes of int64 [start, end) float pairs) and the refit's counters (int)."""
+
+def sah_cost(nodes: np.ndarray, root: int, packet_width: int, packet_cost: float = 1.0) -> float:
+    """The tree's SAH cost relative to its root box (node test 1, leaf packet ``packet_cost``)."""
