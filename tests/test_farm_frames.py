@@ -75,8 +75,9 @@ def test_frame_ranges_parse_and_errors_name_the_option():
     assert sequence_pattern("out/shot.exr") == "out/shot.####.exr"
 
 
-def test_camera_only_frames_reuse_the_bvh_and_moving_geometry_rebuilds_it():
-    """The worker's per-frame renderers take the BVH from a cache keyed by geometry content."""
+def test_camera_only_frames_reuse_the_bvh_and_moving_geometry_refits_it():
+    """The worker's per-frame renderers take the BVH from a cache keyed by geometry content; a frame
+    whose shapes moved refits it (tests/test_bvh_refit.py tests the refit and its rebuilds)."""
     from service.scene import DEFAULT_LIMITS, validate_scene
     from worker.assets import AssetSource
     from worker.device import default_device
@@ -96,8 +97,11 @@ def test_camera_only_frames_reuse_the_bvh_and_moving_geometry_rebuilds_it():
         }
     )
     frames = FrameRenderers("job2", validate_scene(moving), AssetSource(), device, cache, DEFAULT_LIMITS)
-    # Frame 1 has the sphere where the first scene had it: the same content, so that BVH is reused.
-    assert [frames.renderer(k).bvh_built for k in frames.frames] == [False, True, True] and cache.builds == 3
+    # Frame 1 has the sphere where the first scene had it: the same content, so that BVH is reused;
+    # frames 2 and 3 moved it: the same primitives elsewhere, that tree refit.
+    renderers = [frames.renderer(k) for k in frames.frames]
+    assert [(r.bvh_built, r.bvh_refit) for r in renderers] == [(False, False), (False, True), (False, True)]
+    assert (cache.builds, cache.refits) == (1, 2)
 
 
 # -- through the farm -----------------------------------------------------------------------------------

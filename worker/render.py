@@ -48,6 +48,7 @@ from .film import SampleBuffers, TileFilm
 from .integrators import make_integrator
 from .integrators.bdpt import BidirectionalTracer
 from . import resident_geometry
+from .bvh.refit import AVAILABLE as refit_available
 from .bvh.refit import topology_key
 from .scene_cache import GeometryCache, geometry_key
 from .scene_compile import GeometryInput, compile_scene
@@ -126,7 +127,7 @@ class SceneRenderer:
                     return
                 # a sequence's frame: refit a resident tree of the same primitives, or build (and keep) one
                 topology = started["topology"] = topology_key(g.triangles, g.spheres, g.parallelograms)
-                source = cache.latest(lambda item: item.topology == topology)
+                source = cache.latest(lambda item: item.topology == topology) if refit_available else None
                 if source is None:
                     started["build"] = pool.submit(resident_geometry.built, build)
                 else:

@@ -33,6 +33,7 @@ import numpy as np
 
 from kernels.layout.kernel_args import GEOMETRY_PARAMS
 
+from .bvh.refit import AVAILABLE as refit_available
 from .bvh.refit import Refitted, refit_bvh, sah_cost
 from .geometry import DeviceGeometry, GeometryArgs, GeometryBuffers
 
@@ -73,7 +74,7 @@ def built(build: Callable[[], GeometryBuffers], t0: float | None = None) -> Prep
     t0 = time.perf_counter() if t0 is None else t0
     geo = build()
     bvh = geo.bvh
-    sah = sah_cost(bvh.nodes, bvh.root, bvh.packet_width)
+    sah = sah_cost(bvh.nodes, bvh.root, bvh.packet_width) if refit_available else float("inf")
     return PreparedGeometry(geometry=geo, refit=None, sah=sah, built_sah=sah, seconds=time.perf_counter() - t0)
 
 

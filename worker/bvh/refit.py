@@ -43,8 +43,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..zero_copy import aligned_empty
-from . import _refit
 from .build import BVH, EMPTY_REF, PACKET_COST
+
+try:
+    from . import _refit
+except ImportError:  # not compiled (an old build of the package): every frame builds, as before refits
+    _refit = None  # type: ignore[assignment]
+
+AVAILABLE = _refit is not None
 
 
 def topology_key(triangles: np.ndarray, spheres: np.ndarray, parallelograms: np.ndarray) -> str:
@@ -85,6 +91,8 @@ def refit_bvh(nodes: np.ndarray, prims: np.ndarray, root: int, packet_width: int
     The output arrays are new (aligned for the device); the sources are not changed. ``stats``:
     the source's statistics, carried over. ValueError for a tree that is not a builder's (a child
     reference out of order, a primitive id out of range) or that has record lanes."""
+    if _refit is None:
+        raise ValueError("the compiled refit worker/bvh/_refit.c is not built (pip install -e .)")
     t0 = time.perf_counter()
     tris = _f32(triangles, 9, "triangles")
     sph = _f32(spheres, 4, "spheres")
@@ -107,5 +115,7 @@ def sah_cost(nodes: np.ndarray, root: int, packet_width: int, packet_cost: float
     relative to the root's times 1 for a node and ``packet_cost`` per packet for a leaf. The
     expected cost of a ray through the root box, as the build's collapse estimates it; comparable
     between a refit tree and a build of the same geometry."""
+    if _refit is None:
+        raise ValueError("the compiled refit worker/bvh/_refit.c is not built (pip install -e .)")
     n = np.ascontiguousarray(nodes, np.float32).reshape(-1) if root >= 0 else np.zeros(0, np.float32)
     return float(_refit.sah_cost(n, int(root), int(packet_width), float(packet_cost)))
