@@ -2807,6 +2807,11 @@ components:
           title: Bvh Builds
           description: BVH builds the workers made for it (one per worker when only the camera or materials move)
           default: 0
+        bvh_refits:
+          type: integer
+          title: Bvh Refits
+          description: 'BVHs the workers refit for it: frames whose shapes moved, the tree of an earlier frame refit to them'
+          default: 0
       type: object
       required:
       - id
@@ -3336,6 +3341,11 @@ components:
           type: integer
           title: Bvh Builds
           description: 'BVHs built (a sequence whose geometry does not move: one for all its frames)'
+          default: 0
+        bvh_refits:
+          type: integer
+          title: Bvh Refits
+          description: BVHs refit instead of built (sequence frames whose shapes moved)
           default: 0
       type: object
       required:

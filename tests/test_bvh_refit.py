@@ -37,7 +37,9 @@ def parallelograms(rng, n: int, scale: float = 4.0) -> np.ndarray:
     e2 = rng.normal(scale=0.4, size=(n, 3)).astype(np.float32)
     p1, p3 = p0 + e1, p0 + e2
     p2 = p1 + e2
-    return np.concatenate([np.stack([p0, p1, p2], 1), np.stack([p0, p2, p3], 1)]).reshape(2, n, 3, 3).transpose(1, 0, 2, 3).reshape(-1, 3, 3)
+    return (
+        np.concatenate([np.stack([p0, p1, p2], 1), np.stack([p0, p2, p3], 1)]).reshape(2, n, 3, 3).transpose(1, 0, 2, 3).reshape(-1, 3, 3)
+    )
 
 
 def scene_of_every_kind(rng, n_tri: int = 2000, n_par: int = 150, n_sph: int = 200):
@@ -134,7 +136,9 @@ def test_refit_of_unmoved_geometry_is_the_build_bit_for_bit():
     rng = np.random.default_rng(41)
     tris, sph, pairs = scene_of_every_kind(rng)
     built = build_bvh(tris, sph, pairs=pairs)
-    assert {decode_leaf(int(r))[0] for r in built.nodes.reshape(-1, NODE_FLOATS)[:, 48:56].view(np.int32).ravel() if r < 0 and r != EMPTY_REF} == {0, 1, 2}
+    assert {
+        decode_leaf(int(r))[0] for r in built.nodes.reshape(-1, NODE_FLOATS)[:, 48:56].view(np.int32).ravel() if r < 0 and r != EMPTY_REF
+    } == {0, 1, 2}
     r = refit_bvh(built.nodes, built.prims, built.root, built.packet_width, tris, sph)
     assert r.bvh.nodes.tobytes() == built.nodes.tobytes() and r.bvh.prims.tobytes() == built.prims.tobytes()
     assert len(r.prim_spans) == len(r.node_spans) == 0 and r.stats["packets_changed"] == 0
@@ -284,7 +288,10 @@ def moving_mesh_sequence(frames: int = 4, far: float = 0.0, size: int = 32) -> d
     d["shapes"].append({**grid_mesh(), "transform": [{"translate": [0.7, 0.6, 0.3]}]})
     turn = {"translate": [0.4, 0.8, 0.2], "rotate": [0, 0.2588190, 0, 0.9659258]}
     tracks = [
-        {"target": "shapes[3].transform", "keys": [{"frame": 1, "value": {"translate": [0.7, 0.6, 0.3]}}, {"frame": frames, "value": turn}]},
+        {
+            "target": "shapes[3].transform",
+            "keys": [{"frame": 1, "value": {"translate": [0.7, 0.6, 0.3]}}, {"frame": frames, "value": turn}],
+        },
         {"target": "shapes[0].center", "keys": [{"frame": 1, "value": [0, 0.6, 0]}, {"frame": frames, "value": [-0.3, 0.7, 0.1]}]},
     ]
     if far:

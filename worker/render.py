@@ -43,13 +43,13 @@ if TYPE_CHECKING:
     import numpy as np
 
     from .integrators.photon import PhotonTracer
+from . import resident_geometry
+from .bvh.refit import AVAILABLE as refit_available
+from .bvh.refit import topology_key
 from .bvh_sharing import BvhShare, SharingStats, build_or_fetch
 from .film import SampleBuffers, TileFilm
 from .integrators import make_integrator
 from .integrators.bdpt import BidirectionalTracer
-from . import resident_geometry
-from .bvh.refit import AVAILABLE as refit_available
-from .bvh.refit import topology_key
 from .scene_cache import GeometryCache, geometry_key
 from .scene_compile import GeometryInput, compile_scene
 from .scene_device import SceneBuffers
@@ -149,11 +149,11 @@ class SceneRenderer:
             if cached is not None:
                 self.geometry, self.device_geometry = cached.geometry, cached.device
             elif started["cache"] is not None:
-                prepared = started.pop("build").result()  # (the future holds the builder's input)
-                self.geometry = prepared.geometry
-                self.bvh_refit = prepared.refit is not None
+                made: resident_geometry.PreparedGeometry = started.pop("build").result()  # (the future holds the input)
+                self.geometry, prepared = made.geometry, made
+                self.bvh_refit = made.refit is not None
                 self.bvh_built = not self.bvh_refit
-                self.bvh_seconds = prepared.seconds
+                self.bvh_seconds = made.seconds
             else:
                 self.geometry = started.pop("build").result()
                 self.bvh_seconds = self.geometry.build_seconds

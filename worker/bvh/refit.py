@@ -58,7 +58,9 @@ def topology_key(triangles: np.ndarray, spheres: np.ndarray, parallelograms: np.
     and the parallelogram pairs (which triangles are intersected as one primitive). Two frames
     with the same key have trees that fit each other's primitives; their positions may differ."""
     pairs = np.ascontiguousarray(np.asarray(parallelograms).reshape(-1, 2), np.int32)
-    h = hashlib.sha256(f"triangles {len(np.asarray(triangles).reshape(-1, 9))} spheres {len(np.asarray(spheres).reshape(-1, 4))}\n".encode())
+    h = hashlib.sha256(
+        f"triangles {len(np.asarray(triangles).reshape(-1, 9))} spheres {len(np.asarray(spheres).reshape(-1, 4))}\n".encode()
+    )
     h.update(pairs.data.cast("B") if pairs.size else b"")
     return h.hexdigest()
 
@@ -85,7 +87,9 @@ def _f32(a, tail: int, what: str) -> np.ndarray:
     return out
 
 
-def refit_bvh(nodes: np.ndarray, prims: np.ndarray, root: int, packet_width: int, triangles, spheres, stats: dict | None = None) -> Refitted:
+def refit_bvh(
+    nodes: np.ndarray, prims: np.ndarray, root: int, packet_width: int, triangles, spheres, stats: dict | None = None
+) -> Refitted:
     """The tree (``nodes``, ``prims``, ``root``: a build's, or a refit's) over ``triangles`` (n, 3, 3)
     and ``spheres`` (m, 4): the same primitives as the tree's, in the same order, at new positions.
     The output arrays are new (aligned for the device); the sources are not changed. ``stats``:
@@ -105,7 +109,9 @@ def refit_bvh(nodes: np.ndarray, prims: np.ndarray, root: int, packet_width: int
     node_spans = np.frombuffer(out.pop("node_spans"), np.int64).reshape(-1, 2)
     seconds = time.perf_counter() - t0
     out["refit_seconds"] = seconds
-    bvh = BVH(nodes=new_nodes, prims=new_prims, root=int(root), packet_width=int(packet_width), build_seconds=seconds, stats={**(stats or {})})
+    bvh = BVH(
+        nodes=new_nodes, prims=new_prims, root=int(root), packet_width=int(packet_width), build_seconds=seconds, stats={**(stats or {})}
+    )
     bvh.stats["refit"] = out
     return Refitted(bvh=bvh, prim_spans=prim_spans, node_spans=node_spans, stats=out)
 
