@@ -120,10 +120,11 @@ class Settings(BaseSettings):
     )
     scene_cache_size: int = Field(default=4, ge=1, description="scenes (with BVHs) a worker keeps resident")
     bvh_refit_max_sah_ratio: float = Field(
-        default=1.5,
+        default=1.2,
         ge=1.0,
         description="a sequence frame whose shapes moved refits the previous frame's BVH, unless the refit tree's SAH cost "
-        "is above this many times the last built tree's: then it builds a new one (docs/animation.md)",
+        "is above this many times the last built tree's: then it builds a new one. The render slows down about as much "
+        "as the SAH cost rises (docs/animation.md, python -m bench.animation --refit)",
     )
     upload_batch_tiles: int = Field(
         default=8,

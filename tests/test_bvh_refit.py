@@ -11,6 +11,7 @@ builds. One small farm: ``bvh_refits`` on the job and the worker's heartbeat.
 from __future__ import annotations
 
 import logging
+import time
 
 import numpy as np
 import pytest
@@ -383,5 +384,7 @@ def test_bvh_refits_are_counted_on_the_job_and_the_workers_heartbeat(farm_factor
     job = farm.wait_job(farm.client.submit(scene)["id"])
     assert job["state"] == "done", job
     assert (job["bvh_builds"], job["bvh_refits"]) == (1, 2), "one worker: frame 1 built, frames 2 and 3 refit"
-    (worker,) = farm.client.workers()
-    assert worker["bvh_refits"] == 2 and worker["bvh_builds"] == 1
+    deadline = time.monotonic() + 15  # the heartbeat reports the counters about once a second
+    while (worker := farm.client.workers()[0])["bvh_refits"] < 2 and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert (worker["bvh_builds"], worker["bvh_refits"]) == (1, 2), worker
