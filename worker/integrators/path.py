@@ -1,10 +1,11 @@
 """Host driver of the path tracer (kernels/integrators/path.cl).
 
 The program is built once per process; `launch` enqueues one sample pass of
-a tile. Each work-item traces ``LANES`` paths at once (one per SIMD lane) and
-owns ``LANES × ROUNDS`` consecutive samples of the pass, which its lanes take in
+a tile. Each work-item traces ``lanes`` paths at once (one per SIMD lane: ``LANES``
+with the packet traversal, ``PER_LANE_LANES`` with the per-lane one) and
+owns ``lanes × ROUNDS`` consecutive samples of the pass, which its lanes take in
 turn as their paths end; a pass of ``tile.pixels × n_samples`` samples has
-``ceil(samples / (LANES × ROUNDS))`` work-items, padded to the kernel's own local
+``ceil(samples / (lanes × ROUNDS))`` work-items, padded to the kernel's own local
 size (LOCAL_SIZE: small, so that a pass still has several work-groups per thread).
 
 Ray queries go through the packet traversal (kernels/integrators/packet_trace.cl)
@@ -36,7 +37,11 @@ if TYPE_CHECKING:
 
 SAMPLER_KIND = {"sobol": 0, "independent": 1}
 BUILD_OPTIONS = ("-cl-mad-enable",)
-LANES = 16
+LANES = 16  # packet traversal: each box and primitive test takes 16 rays at once
+# Per-lane traversal: the rays go through the tree one at a time whatever the lane count,
+# and 8 lanes (one AVX register per path value, where 16 take two) gave +7-26 % samples
+# per CPU-second on the 100k-1.3M triangle bench scenes, the same image (docs/benchmarks.md).
+PER_LANE_LANES = 8
 LOCAL_SIZE = 8
 ROUNDS = 16
 PACKET_MAX_PRIMS = 512  # measured crossover: ~700-900 triangles of a terrain scene
@@ -61,12 +66,6 @@ class PathTracer:
 
         self.device = device
         self.scene = scene
-        self.lanes = lanes or LANES
-        program = device.program(
-            kernels.source("integrators/path.cl", f"#define LANES {self.lanes}\n{prelude}"),
-            BUILD_OPTIONS + scene_build_options(geometry_args, scene_args),
-        )
-        self.kernel = cl.Kernel(program, "path_trace")
         integ = scene.integrator
         if not isinstance(integ, PathIntegrator):
             raise ValueError(f"integrator: the path tracer renders path scenes, not {integ.type}")
@@ -74,6 +73,12 @@ class PathTracer:
         if n_prims is None:
             n_prims = geometry_args.n_primitives  # worker.geometry.GeometryArgs
         self.packet_mode = int(n_prims <= PACKET_MAX_PRIMS if packet_mode is None else packet_mode)
+        self.lanes = lanes or (LANES if self.packet_mode else PER_LANE_LANES)
+        program = device.program(
+            kernels.source("integrators/path.cl", f"#define LANES {self.lanes}\n{prelude}"),
+            BUILD_OPTIONS + scene_build_options(geometry_args, scene_args),
+        )
+        self.kernel = cl.Kernel(program, "path_trace")
         self.fixed_args = [
             *geometry_args,
             *scene_args,
