@@ -1,11 +1,10 @@
 """Host driver of the path tracer (kernels/integrators/path.cl).
 
 The program is built once per process; `launch` enqueues one sample pass of
-a tile. Each work-item traces ``lanes`` paths at once (one per SIMD lane: ``LANES``
-with the packet traversal, ``PER_LANE_LANES`` with the per-lane one) and
-owns ``lanes × ROUNDS`` consecutive samples of the pass, which its lanes take in
+a tile. Each work-item traces ``LANES`` paths at once (one per SIMD lane) and
+owns ``LANES × ROUNDS`` consecutive samples of the pass, which its lanes take in
 turn as their paths end; a pass of ``tile.pixels × n_samples`` samples has
-``ceil(samples / (lanes × ROUNDS))`` work-items, padded to the kernel's own local
+``ceil(samples / (LANES × ROUNDS))`` work-items, padded to the kernel's own local
 size (LOCAL_SIZE: small, so that a pass still has several work-groups per thread).
 
 Ray queries go through the packet traversal (kernels/integrators/packet_trace.cl)
@@ -37,11 +36,13 @@ if TYPE_CHECKING:
 
 SAMPLER_KIND = {"sobol": 0, "independent": 1}
 BUILD_OPTIONS = ("-cl-mad-enable",)
-LANES = 16  # packet traversal: each box and primitive test takes 16 rays at once
-# Per-lane traversal: the rays go through the tree one at a time whatever the lane count,
-# and 8 lanes (one AVX register per path value, where 16 take two) gave +7-26 % samples
-# per CPU-second on the 100k-1.3M triangle bench scenes, the same image (docs/benchmarks.md).
-PER_LANE_LANES = 8
+# Paths per work-item, one per SIMD lane. 8 (one AVX register per path value; 16 take
+# two) against 16, interleaved A/B on this 2-core AVX2 machine: Cornell box (packet
+# traversal) 1.15-1.65x, the 100k-1.3M triangle bench scenes (per-lane traversal)
+# 1.07-1.26x samples per CPU-second, the same image (docs/benchmarks.md). The first
+# version of the kernel measured 16 faster (8: 0.8x); the shading code has grown since.
+# Not measured on an AVX-512 CPU, where 16 lanes fill one register.
+LANES = 8
 LOCAL_SIZE = 8
 ROUNDS = 16
 PACKET_MAX_PRIMS = 512  # measured crossover: ~700-900 triangles of a terrain scene
@@ -73,7 +74,7 @@ class PathTracer:
         if n_prims is None:
             n_prims = geometry_args.n_primitives  # worker.geometry.GeometryArgs
         self.packet_mode = int(n_prims <= PACKET_MAX_PRIMS if packet_mode is None else packet_mode)
-        self.lanes = lanes or (LANES if self.packet_mode else PER_LANE_LANES)
+        self.lanes = lanes or LANES
         program = device.program(
             kernels.source("integrators/path.cl", f"#define LANES {self.lanes}\n{prelude}"),
             BUILD_OPTIONS + scene_build_options(geometry_args, scene_args),
