@@ -29,7 +29,7 @@ from service.scene.tiles import tile_grid
 from tests.scenes import camera, scene
 from worker.assets import AssetSource
 from worker.geometry import GeometryBuffers, RayQueries
-from worker.integrators.path import LANES, PathTracer
+from worker.integrators.path import PathTracer, default_lanes
 from worker.render import SceneRenderer
 from worker.scene_compile import alias_table, compile_scene, material_record
 
@@ -236,8 +236,9 @@ VARIANTS = {
     "packet traversal": dict(packet_mode=True),
     "no lane tables": dict(prelude="#define SCENE_NO_LANE_TABLES 1"),
     "no AVX-512 builtins": dict(prelude="#undef __AVX512F__\n#undef __AVX512BW__"),
-    "16 lanes": dict(lanes=16),
-    "per-lane traversal, 16 lanes": dict(packet_mode=False, lanes=16),
+    # the lane count this CPU does not take by default (8 <-> 16)
+    "other lane count": dict(lanes=24 - default_lanes()),
+    "per-lane traversal, other lane count": dict(packet_mode=False, lanes=24 - default_lanes()),
 }
 
 
@@ -255,13 +256,13 @@ def test_large_scene_takes_the_per_lane_traversal_and_matches_packets():
     sc, assets = mesh_scene()
     r = SceneRenderer(sc, assets)
     assert r.integrator.packet_mode == 0  # thousands of triangles
-    assert r.integrator.lanes == LANES
+    assert r.integrator.lanes == default_lanes()
     assert_same_image(render_with(sc, assets), render_with(sc, assets, packet_mode=True))
 
 
 def test_small_scene_takes_the_packet_traversal():
     r = SceneRenderer(mixed_scene())
-    assert r.integrator.packet_mode == 1 and r.integrator.lanes == LANES
+    assert r.integrator.packet_mode == 1 and r.integrator.lanes == default_lanes()
 
 
 def test_many_lights_and_materials_take_the_gather_paths():

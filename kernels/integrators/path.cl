@@ -9,7 +9,7 @@
 // film/splat.cl filters them into the tile's pixel sums.
 //
 // SIMD across samples: each work-item traces LANES paths at once, one per lane
-// of float8 (LANES = 8, worker/integrators/path.py; 16 also works) state vectors, with the lane-generic
+// of float8 or float16 (LANES = 8 or 16: worker/integrators/path.py default_lanes) state vectors, with the lane-generic
 // sampler, camera, BSDF and light code (core/lanes.cl) and the packet ray
 // queries of integrators/packet_trace.cl. PoCL vectorises across work-items
 // only for loop-free kernels, so this is how the bounce loop uses the SIMD
@@ -18,7 +18,7 @@
 // the work-item's samples run out. The random numbers of a sample depend only
 // on (seed, pixel, sample index, dimension), never on its lane or turn.
 #ifndef LANES
-#define LANES 8
+#define LANES 8  // the host picks 8 or 16 (worker/integrators/path.py default_lanes)
 #endif
 #include "core/lanes.cl"
 #include "scene/scene_data.cl"

@@ -1,11 +1,12 @@
 """Host driver of the path tracer (kernels/integrators/path.cl).
 
 The program is built once per process; `launch` enqueues one sample pass of
-a tile. Each work-item traces ``LANES`` paths at once (one per SIMD lane) and
-owns ``LANES × ROUNDS`` consecutive samples of the pass, which its lanes take in
-turn as their paths end; a pass of ``tile.pixels × n_samples`` samples has
-``ceil(samples / (LANES × ROUNDS))`` work-items, padded to the kernel's own local
-size (LOCAL_SIZE: small, so that a pass still has several work-groups per thread).
+a tile. Each work-item traces ``lanes`` paths at once (one per SIMD lane,
+`default_lanes`: 8 or 16) and owns ``lanes × ROUNDS`` consecutive samples of
+the pass, which its lanes take in turn as their paths end; a pass of
+``tile.pixels × n_samples`` samples has ``ceil(samples / (lanes × ROUNDS))``
+work-items, padded to the kernel's own local size (LOCAL_SIZE: small, so that a
+pass still has several work-groups per thread).
 
 Ray queries go through the packet traversal (kernels/integrators/packet_trace.cl)
 on scenes of at most ``PACKET_MAX_PRIMS`` primitives (packets won up to ~250
@@ -17,6 +18,8 @@ quad or box face, tested at once) counts once.
 
 from __future__ import annotations
 
+import functools
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -36,16 +39,27 @@ if TYPE_CHECKING:
 
 SAMPLER_KIND = {"sobol": 0, "independent": 1}
 BUILD_OPTIONS = ("-cl-mad-enable",)
-# Paths per work-item, one per SIMD lane. 8 (one AVX register per path value; 16 take
-# two) against 16, interleaved A/B on this 2-core AVX2 machine: Cornell box (packet
-# traversal) 1.15-1.65x, the 100k-1.3M triangle bench scenes (per-lane traversal)
-# 1.07-1.26x samples per CPU-second, the same image (docs/benchmarks.md). The first
-# version of the kernel measured 16 faster (8: 0.8x); the shading code has grown since.
-# Not measured on an AVX-512 CPU, where 16 lanes fill one register.
-LANES = 8
+LANES = 8  # paths per work-item (one per SIMD lane) where the CPU has no AVX-512: see default_lanes
 LOCAL_SIZE = 8
 ROUNDS = 16
 PACKET_MAX_PRIMS = 512  # measured crossover: ~700-900 triangles of a terrain scene
+
+
+@functools.cache
+def default_lanes() -> int:
+    """Paths per work-item, one per SIMD lane of the path kernel's state vectors: 16 where
+    the CPU (PoCL compiles for the host's) has AVX-512, one register per path value, else
+    ``LANES`` (8: AVX2 holds 8 floats a register, 16 take two).
+
+    Measured: on the AVX-512 machine of the first version of the kernel 8 lanes ran at
+    0.8x of 16 (bench/pathtrace.py); on the AVX2 machine of 2026-12-17, interleaved A/B,
+    8 against 16 gave the Cornell box 1.15-1.65x and the 100k-1.3M triangle bench scenes
+    1.07-1.26x samples per CPU-second, the same images (docs/benchmarks.md)."""
+    try:
+        cpuinfo = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return LANES
+    return 16 if " avx512f" in cpuinfo else LANES
 
 
 class PathTracer:
@@ -74,7 +88,7 @@ class PathTracer:
         if n_prims is None:
             n_prims = geometry_args.n_primitives  # worker.geometry.GeometryArgs
         self.packet_mode = int(n_prims <= PACKET_MAX_PRIMS if packet_mode is None else packet_mode)
-        self.lanes = lanes or LANES
+        self.lanes = lanes or default_lanes()
         program = device.program(
             kernels.source("integrators/path.cl", f"#define LANES {self.lanes}\n{prelude}"),
             BUILD_OPTIONS + scene_build_options(geometry_args, scene_args),
