@@ -34,7 +34,7 @@ What the path tracer does for speed, and what was measured here on the way
 
 Kept
 - SIMD across samples (kernels/integrators/path.cl): a work-item traces 16 paths
-  in the lanes of float16 state, with one lane-generic text of the sampler, warps,
+  (8 without AVX-512, below) in the lanes of float16 state, with one lane-generic text of the sampler, warps,
   camera, BSDFs and lights (kernels/core/lanes.cl; the scalar instance is what the
   chi-square tests run, tests/test_path_packets.py checks the 16-lane one against
   it). First version, with the packet queries below: bare 1.15 -> 1.6-1.7 Ms/CPU-s,
@@ -70,7 +70,10 @@ Kept
   buffer and no buffer fills per tile.
 - Passes of >= 32k samples (MIN_PASS_ITEMS): half the launches.
 Measured and left out
-- 8 lanes (float8) instead of 16: 0.8x. More samples per lane (32 vs 16): same.
+- 8 lanes (float8) instead of 16: 0.8x (on that machine, which had AVX-512). More
+  samples per lane (32 vs 16): same. On the AVX2 machine of 2026-12-17 8 lanes won
+  (box 1.26x, meshes 1.09-1.17x, medians of interleaved pairs): the lane count is now
+  the CPU's (worker/integrators/path.py default_lanes; docs/benchmarks.md).
 - A vpshufb nibble-table bit reversal: 5 % slower (LLVM already lowers the
   shift-and-mask reversal to vpshufb).
 - Smaller BVH leaves for the packet traversal (max_leaf 4, 2, 1): 0.89x, 0.87x,
