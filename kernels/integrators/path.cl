@@ -9,7 +9,8 @@
 // film/splat.cl filters them into the tile's pixel sums.
 //
 // SIMD across samples: each work-item traces LANES paths at once, one per lane
-// of float8 or float16 (LANES = 8 or 16: worker/integrators/path.py default_lanes) state vectors, with the lane-generic
+// of float8 or float16 state vectors (LANES = 8 or 16 by the CPU:
+// worker/integrators/path.py default_lanes), with the lane-generic
 // sampler, camera, BSDF and light code (core/lanes.cl) and the packet ray
 // queries of integrators/packet_trace.cl. PoCL vectorises across work-items
 // only for loop-free kernels, so this is how the bounce loop uses the SIMD
