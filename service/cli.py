@@ -26,9 +26,15 @@ scene's field-naming messages are printed); 3 the farm cannot be reached (or
 
 from __future__ import annotations
 
+import os
+
+# numpy's BLAS would start a thread per core that spins while the render's PoCL threads work
+# (~3.5 % of an in-process render's CPU samples); the CLI does no large linear algebra. Set before
+# anything imports numpy; a user's own OPENBLAS_NUM_THREADS wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import contextlib
 import json
-import os
 import signal
 import tempfile
 import time
