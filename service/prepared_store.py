@@ -56,10 +56,12 @@ class PreparedStore:
                 f.write(chunk)
         return size
 
-    def put_bytes(self, key: str, data: bytes) -> None:
-        """Store ``data`` under ``key`` (atomically), then evict past the capacity."""
+    def put_bytes(self, key: str, *parts: bytes | memoryview) -> None:
+        """Store ``parts`` one after the other (no joined copy) under ``key`` (atomically), then
+        evict past the capacity."""
         with self._entry(key) as f:
-            f.write(data)
+            for part in parts:
+                f.write(part)
 
     @contextmanager
     def _entry(self, key: str):

@@ -10,17 +10,21 @@ from __future__ import annotations
 
 import hashlib
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import NoReturn
+from typing import NoReturn, TypeVar
 
 import httpx
+import numpy as np
 import tenacity
 
 from service.atomicfile import make_private, write_atomic
 from service.backoff import exponential, failure, next_sleep
 
+from .zero_copy import aligned_empty
+
 log = logging.getLogger("clfarm.worker.api")
+T = TypeVar("T")
 
 
 class ApiRefused(RuntimeError):
@@ -37,6 +41,47 @@ class GaveUp(RuntimeError):
 
 class _Unavailable(Exception):
     """The API did not answer, or answered 5xx: worth retrying (the reason is the message)."""
+
+
+def _check_status(resp: httpx.Response) -> None:
+    if resp.status_code >= 500:
+        raise _Unavailable(f"HTTP {resp.status_code}: {_detail(resp)}")
+    if resp.status_code >= 400:
+        raise ApiRefused(resp.status_code, _detail(resp))
+
+
+def _aligned_body(resp: httpx.Response) -> memoryview:
+    """A streamed response's body read into an ALIGN-aligned buffer of its Content-Length
+    (worker/zero_copy.py), chunk by chunk: no list of chunks joined into a second copy. A body
+    without a length (or encoded) is read as bytes."""
+    length = resp.headers.get("content-length", "")
+    if not length.isdigit() or resp.headers.get("content-encoding", "identity") != "identity":
+        return memoryview(resp.read())
+    buf = aligned_empty(int(length), np.uint8)
+    at = 0
+    for chunk in resp.iter_raw():
+        if at + len(chunk) > len(buf):
+            raise _Unavailable("the body is longer than its Content-Length")
+        buf[at : at + len(chunk)] = np.frombuffer(chunk, np.uint8)
+        at += len(chunk)
+    if at != len(buf):
+        raise _Unavailable(f"the body ended after {at} of {len(buf)} bytes")
+    return memoryview(buf)
+
+
+class _Slices:
+    """A request body of several buffers, sent in 1 MiB slices (no joined copy); iterable again
+    for a retry."""
+
+    SLICE = 1 << 20
+
+    def __init__(self, parts: list[bytes | memoryview]):
+        self.parts = [memoryview(p).cast("B") for p in parts]
+
+    def __iter__(self) -> Iterator[bytes]:
+        for part in self.parts:
+            for at in range(0, len(part), self.SLICE):
+                yield bytes(part[at : at + self.SLICE])
 
 
 def _detail(resp: httpx.Response) -> str:
@@ -66,11 +111,13 @@ class ApiClient:
                 resp = self.http.request(method, url, **kw)
             except httpx.TransportError as e:
                 raise _Unavailable(f"{type(e).__name__}: {e}") from None
-            if resp.status_code >= 500:
-                raise _Unavailable(f"HTTP {resp.status_code}: {_detail(resp)}")
-            if resp.status_code >= 400:
-                raise ApiRefused(resp.status_code, _detail(resp))
+            _check_status(resp)
             return resp
+
+        return self._retrying(method, url, keep_trying, attempt)
+
+    def _retrying(self, method: str, url: str, keep_trying: Callable[[], bool], attempt: Callable[[], T]) -> T:
+        """``attempt()`` until it does not raise `_Unavailable` (`_call`'s backoff and `GaveUp`)."""
 
         def log_retry(state: tenacity.RetryCallState) -> None:
             log.warning("API %s %s failed (%s); retrying in %.1f s", method, url, failure(state), next_sleep(state))
@@ -154,14 +201,30 @@ class ApiClient:
         )
         return resp.json()["results"]
 
-    def prepared(self, key: str, keep_trying: Callable[[], bool]) -> bytes | None:
-        """A prepared BVH's bytes (untrusted: worker/bvh/prepared.py checks them), or None when the API has none."""
+    def prepared(self, key: str, keep_trying: Callable[[], bool]) -> memoryview | None:
+        """A prepared BVH's bytes (untrusted: worker/bvh/prepared.py checks them), or None when the
+        API has none: streamed into an aligned buffer, which the BVH's arrays then are views of."""
+        url = f"/v1/prepared/{key}"
+
+        def attempt() -> memoryview:
+            try:
+                with self.http.stream("GET", url) as resp:
+                    if resp.status_code >= 400:
+                        resp.read()  # (the detail)
+                        _check_status(resp)
+                    return _aligned_body(resp)
+            except httpx.TransportError as e:
+                raise _Unavailable(f"{type(e).__name__}: {e}") from None
+
         try:
-            return self._call("GET", f"/v1/prepared/{key}", keep_trying).content
+            return self._retrying("GET", url, keep_trying, attempt)
         except ApiRefused as e:
             if e.status == 404:
                 return None
             raise
 
-    def put_prepared(self, key: str, data: bytes, keep_trying: Callable[[], bool]) -> None:
-        self._call("PUT", f"/v1/prepared/{key}", keep_trying, content=data, headers={"content-type": "application/octet-stream"})
+    def put_prepared(self, key: str, parts: list[bytes | memoryview], keep_trying: Callable[[], bool]) -> None:
+        """Store a prepared BVH: its pieces (worker/bvh/prepared.py: `to_parts`) sent one after the other."""
+        size = sum(memoryview(p).nbytes for p in parts)
+        headers = {"content-type": "application/octet-stream", "content-length": str(size)}
+        self._call("PUT", f"/v1/prepared/{key}", keep_trying, content=_Slices(parts), headers=headers)

@@ -8,10 +8,20 @@ built here as always, then offered to the store in the background so that the
 next worker, or the next job with the same geometry, fetches it. Rendering
 never waits for the upload and never depends on the store: at worst every
 worker builds its own BVH, as before.
+
+Memory: the BVH's host arrays end up ALIGN-aligned (worker/zero_copy.py), so
+that the upload makes the device buffers over them without a copy. A fetched
+blob that arrives aligned (`DirectoryBvhShare` reads its file into an aligned
+buffer, the API client streams into one) holds them where they lie: the
+arrays are views of the blob (worker/bvh/prepared.py). A built BVH's arrays
+(the C builder's unaligned bytes) are copied to aligned ones one at a time,
+here on the build thread, and stored from those arrays: the blob's pieces
+(`prepared.to_parts`), not a joined copy of them.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 from pathlib import Path
@@ -20,14 +30,19 @@ from typing import Protocol
 import numpy as np
 
 from .bvh import prepared
+from .bvh.build import BVH
 from .geometry import GeometryBuffers
+from .zero_copy import aligned, read_aligned
 
 log = logging.getLogger("clfarm.worker.bvh")
 
 
 class BvhShare(Protocol):
-    def fetch(self, key: str) -> bytes | None: ...
-    def store(self, key: str, data: bytes) -> None: ...
+    """``fetch``: the blob (any buffer: an ALIGN-aligned one is used without a copy), or None.
+    ``store``: the blob as its pieces (`prepared.to_parts`), to be written one after the other."""
+
+    def fetch(self, key: str) -> bytes | memoryview | None: ...
+    def store(self, key: str, parts: list[bytes | memoryview]) -> None: ...
 
 
 class SharingStats:
@@ -54,12 +69,12 @@ class DirectoryBvhShare:
 
         self.store_ = PreparedStore(folder, capacity_bytes)
 
-    def fetch(self, key: str) -> bytes | None:
+    def fetch(self, key: str) -> memoryview | None:
         path = self.store_.get(key)
-        return path.read_bytes() if path is not None else None
+        return read_aligned(path) if path is not None else None  # (the BVH's arrays are views of it)
 
-    def store(self, key: str, data: bytes) -> None:
-        self.store_.put_bytes(key, data)
+    def store(self, key: str, parts: list[bytes | memoryview]) -> None:
+        self.store_.put_bytes(key, *parts)
 
 
 def build_or_fetch(
@@ -76,29 +91,50 @@ def build_or_fetch(
         share = None
     if share is None:
         geo = GeometryBuffers.build(triangles, spheres, parallelograms=parallelograms, **build_options)
+        align_bvh(geo.bvh)
         if stats is not None:
             stats.count("built")
         return geo
     key = prepared.geometry_key(triangles, spheres, parallelograms)
-    data = _quietly(lambda: share.fetch(key), f"fetching prepared BVH {key[:12]}")
-    if data is not None:
-        try:
-            bvh = prepared.from_bytes(data, triangles, spheres)
-        except ValueError as e:
-            log.warning("prepared BVH %s refused (%s): building it here", key[:12], e)
-            if stats is not None:
-                stats.count("refused")
-        else:
-            log.info("prepared BVH %s fetched (%d bytes): no build", key[:12], len(data))
-            if stats is not None:
-                stats.count("fetched")
-            return GeometryBuffers.from_bvh(bvh, triangles, spheres, parallelograms)
+    fetched = _fetched(share, key, triangles, spheres, stats)
+    if fetched is not None:
+        return GeometryBuffers.from_bvh(fetched, triangles, spheres, parallelograms)
     geo = GeometryBuffers.build(triangles, spheres, parallelograms=parallelograms)
     if stats is not None:
         stats.count("built")
-    blob = prepared.to_bytes(geo.bvh)  # now: the host buffers are dropped once uploaded
-    threading.Thread(target=_quietly, args=(lambda: share.store(key, blob), f"storing prepared BVH {key[:12]}"), daemon=True).start()
+    align_bvh(geo.bvh)
+    # the thread's own reference to the arrays: the upload drops the BVH's (the buffers keep them)
+    bvh = dataclasses.replace(geo.bvh)
+    threading.Thread(
+        target=_quietly, args=(lambda: share.store(key, prepared.to_parts(bvh)), f"storing prepared BVH {key[:12]}"), daemon=True
+    ).start()
     return geo
+
+
+def _fetched(share: BvhShare, key: str, triangles: np.ndarray, spheres: np.ndarray, stats: SharingStats | None) -> BVH | None:
+    """The stored BVH of this geometry, checked (its arrays views of the fetched blob), or None:
+    none stored, the store unreachable, or refused (then the blob is let go before the build)."""
+    data = _quietly(lambda: share.fetch(key), f"fetching prepared BVH {key[:12]}")
+    if data is None:
+        return None
+    try:
+        bvh = prepared.from_bytes(data, triangles, spheres)
+    except ValueError as e:
+        log.warning("prepared BVH %s refused (%s): building it here", key[:12], e)
+        if stats is not None:
+            stats.count("refused")
+        return None
+    log.info("prepared BVH %s fetched (%d bytes): no build", key[:12], len(data))
+    if stats is not None:
+        stats.count("fetched")
+    return bvh
+
+
+def align_bvh(bvh: BVH) -> None:
+    """The BVH's arrays as ALIGN-aligned float32 arrays, one at a time (the builder's output is
+    freed as each is copied): the upload then uses them as they are, without a copy of its own."""
+    bvh.nodes = aligned(bvh.nodes, np.float32)
+    bvh.prims = aligned(bvh.prims, np.float32)
 
 
 def _quietly(call, what: str):

@@ -166,11 +166,11 @@ class _ApiBvhShare:
         deadline = time.monotonic() + seconds
         return lambda: self.keep_trying() and time.monotonic() < deadline
 
-    def fetch(self, key: str) -> bytes | None:
+    def fetch(self, key: str) -> memoryview | None:
         return self.api.prepared(key, self._until(self.FETCH_SECONDS))
 
-    def store(self, key: str, data: bytes) -> None:
-        self.api.put_prepared(key, data, self._until(self.STORE_SECONDS))
+    def store(self, key: str, parts: list[bytes | memoryview]) -> None:
+        self.api.put_prepared(key, parts, self._until(self.STORE_SECONDS))
 
 
 class Worker:

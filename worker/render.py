@@ -2,7 +2,8 @@
 
 A `SceneRenderer` makes one scene resident: meshes are loaded and put in
 world space, the BVH is built (on a thread of its own, while the scene buffers
-upload) and every buffer is uploaded once, in the constructor; `render_tile` then only launches kernels. A tile is rendered in
+upload; the triangles' own buffer after it, so that they are never held twice
+while the builder's working memory peaks) and every buffer is uploaded once, in the constructor; `render_tile` then only launches kernels. A tile is rendered in
 sample passes (``samples_per_pass`` samples per pixel each) so that a worker
 can check for cancellation and renew its lease between passes.
 
@@ -44,6 +45,7 @@ if TYPE_CHECKING:
     from .integrators.photon import PhotonTracer
 from .bvh_sharing import BvhShare, SharingStats, build_or_fetch
 from .film import SampleBuffers, TileFilm
+from .heap_trim import trim_heap
 from .integrators import make_integrator
 from .integrators.bdpt import BidirectionalTracer
 from .scene_cache import GeometryCache, geometry_key
@@ -118,28 +120,36 @@ class SceneRenderer:
                     disks=g.disks,
                 )
 
+        def geometry_ready(sb: SceneBuffers) -> None:
+            # The per-triangle arrays the device holds are not kept twice: the compiled scene's
+            # (u, v)s become views of the device's arrays now, its triangles once the BVH has
+            # read them. The triangles' device array is made after the BVH (SceneBuffers): the
+            # builder's working memory, the preparation's peak, is freed by then.
+            cs.tri_uvs = sb.uvs_view
+            if started["cached"] is None:
+                started["geometry"] = started.pop("build").result()  # (the future held the builder's input)
+                trim_heap()
+
         try:
             self.compiled = cs = compile_scene(scene, assets, on_geometry=start_geometry)
-            self.scene_buffers = SceneBuffers(self.device, cs)
-            # The per-triangle arrays the device holds are not kept twice: the compiled scene's
-            # (u, v)s and, once the BVH has read them, its triangles become views of the
-            # device's arrays (the same float32 values), before the BVH upload's copies.
-            cs.tri_uvs = self.scene_buffers.uvs_view
+            trim_heap()  # the mesh load's temporaries, before the scene buffers (worker/heap_trim.py)
+            self.scene_buffers = SceneBuffers(self.device, cs, before_triangles=geometry_ready)
             cached = started["cached"]
             self.bvh_built = cached is None
             if cached is not None:
                 self.geometry, self.device_geometry = cached
             else:
-                self.geometry = started["build"].result()
-                started.pop("build")  # (the future holds the builder's input)
+                self.geometry = started.pop("geometry")
         finally:
             pool.shutdown(wait=True)
         cs.triangles = self.scene_buffers.triangles_view
         if cached is None:
-            # the host BVH arrays let go one by one as they are uploaded: no second copy of both
+            # the host BVH arrays are aligned (worker/bvh_sharing.py): the buffers are made over
+            # them, no copy; the BVH lets go of them as it goes
             self.device_geometry = self.geometry.upload(self.device, cs.alpha_masks, drop_host=True)
             if started["cache"] is not None:
                 started["cache"].put(started["key"], (self.geometry, self.device_geometry))
+        trim_heap()  # what the BVH build or fetch and the uploads freed
         self.max_tile = scene.film.tile_size
         # PoCL spends ~0.7 ms per enqueue: passes get at least MIN_PASS_ITEMS samples
         # (32 spp for a 32x32 tile, ~12 ms of the path tracer on one core here), which

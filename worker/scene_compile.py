@@ -85,6 +85,9 @@ ENVMAP_DTYPE = np.dtype(lights.ENVMAP.numpy_dtype())
 _UV, _UV_PER_WORLD = scene_records.TRI_UV.word("uv"), scene_records.TRI_UV.word("uv_per_world")
 _TANGENTS = scene_records.TRI_UV.word("tangents")
 _COLORS = scene_records.TRI_UV.word("colors")
+# Per-triangle float64 work in chunks of this many triangles (triangle_normals, the uv records):
+# a million-triangle scene's temporaries stay a few MB instead of ~150 MB at once.
+CHUNK_TRIANGLES = 1 << 15
 
 _BOX_QUADS = np.array(
     [
@@ -179,19 +182,8 @@ class CompiledScene:
         (u, v) units per world unit, sqrt(uv area / area) (0 for a degenerate triangle), 0."""
         rec = aligned_zeros((len(self.tri_uvs), scene_records.TRI_UV.words), np.float32)
         rec[:, _UV : _UV + 6] = self.tri_uvs.reshape(-1, 6)
-        if len(rec):
-            uv = self.tri_uvs
-            # float64 component by component (as triangle_normals); the world areas only where
-            # the (u, v) area is not 0: elsewhere the ratio is 0 (a mesh without uvs: everywhere)
-            du1u, du1v = uv[:, 1, 0].astype(np.float64) - uv[:, 0, 0], uv[:, 1, 1].astype(np.float64) - uv[:, 0, 1]
-            du2u, du2v = uv[:, 2, 0].astype(np.float64) - uv[:, 0, 0], uv[:, 2, 1].astype(np.float64) - uv[:, 0, 1]
-            uv_area = 0.5 * np.abs(du1u * du2v - du1v * du2u)
-            some = np.flatnonzero(uv_area > 0)
-            if len(some):
-                p = self.triangles[some].astype(np.float64)
-                area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    rec[some, _UV_PER_WORLD] = np.where(area > 0, np.sqrt(uv_area[some] / area), 0.0)
+        for at in range(0, len(rec), CHUNK_TRIANGLES):  # (float64 temporaries of a chunk at a time)
+            _uv_per_world(self.tri_uvs[at : at + CHUNK_TRIANGLES], self.triangles[at : at + CHUNK_TRIANGLES], rec[at : at + CHUNK_TRIANGLES])
         rows = self.tangent_rows if self.tangent_rows is not None else np.full(len(rec), -1, np.int32)
         rec[:, _TANGENTS] = np.asarray(rows, np.int32).view(np.float32)
         colors = np.full(len(rec), -1, np.int32)
@@ -199,6 +191,21 @@ class CompiledScene:
             colors = (3 * (len(rec) + len(self.tri_tangents)) + 3 * np.arange(len(rec))).astype(np.int32)
         rec[:, _COLORS] = colors.view(np.float32)
         return rec
+
+
+def _uv_per_world(uv: np.ndarray, triangles: np.ndarray, rec: np.ndarray) -> None:
+    """TRI_UV.uv_per_world of these triangles into their records: sqrt(uv area / world area)."""
+    # float64 component by component (as triangle_normals); the world areas only where
+    # the (u, v) area is not 0: elsewhere the ratio is 0 (a mesh without uvs: everywhere)
+    du1u, du1v = uv[:, 1, 0].astype(np.float64) - uv[:, 0, 0], uv[:, 1, 1].astype(np.float64) - uv[:, 0, 1]
+    du2u, du2v = uv[:, 2, 0].astype(np.float64) - uv[:, 0, 0], uv[:, 2, 1].astype(np.float64) - uv[:, 0, 1]
+    uv_area = 0.5 * np.abs(du1u * du2v - du1v * du2u)
+    some = np.flatnonzero(uv_area > 0)
+    if len(some):
+        p = triangles[some].astype(np.float64)
+        area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rec[some, _UV_PER_WORLD] = np.where(area > 0, np.sqrt(uv_area[some] / area), 0.0)
 
 
 def _rgb_or_texture(value) -> tuple:
@@ -379,19 +386,21 @@ def triangle_normals(triangles: np.ndarray, tri_normals: np.ndarray) -> np.ndarr
     """(n, 4) float32: each triangle's unit geometric normal (the side its winding faces), w = 1
     where it has shading normals. Degenerate triangles get (0, 0, 1)."""
     out = aligned_zeros((len(triangles), 4), np.float32)
-    if len(triangles):
+    # CHUNK_TRIANGLES at a time: the float64 temporaries (~110 bytes a triangle) stay a few MB
+    for at in range(0, len(triangles), CHUNK_TRIANGLES):
+        t, o = triangles[at : at + CHUNK_TRIANGLES], out[at : at + CHUNK_TRIANGLES]
         # float64 component by component: the same values as np.cross and np.linalg.norm, in a
         # third of their time on a million triangles (no (n, 3) temporaries to stride over)
-        v0 = triangles[:, 0].astype(np.float64)
-        e1, e2 = triangles[:, 1] - v0, triangles[:, 2] - v0
+        v0 = t[:, 0].astype(np.float64)
+        e1, e2 = t[:, 1] - v0, t[:, 2] - v0
         x = e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1]
         y = e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2]
         z = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
         length = np.sqrt(x * x + y * y + z * z)
         ok = length > 0
         inv = np.divide(1.0, length, out=np.zeros_like(length), where=ok)
-        out[:, 0], out[:, 1], out[:, 2] = x * inv, y * inv, np.where(ok, z * inv, 1.0)
-        out[:, 3] = tri_normals[:, 0, 3]
+        o[:, 0], o[:, 1], o[:, 2] = x * inv, y * inv, np.where(ok, z * inv, 1.0)
+        o[:, 3] = tri_normals[at : at + CHUNK_TRIANGLES, 0, 3]
     return out
 
 

@@ -8,6 +8,8 @@ buffers (BVH, primitives) come from worker.geometry.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from kernels.layout import scene_records
@@ -35,17 +37,19 @@ class SceneArgs(list):
 
 
 class SceneBuffers:
-    def __init__(self, device: Device, cs: CompiledScene):
-        tri_verts = aligned_zeros((len(cs.triangles), 3, 4), np.float32)
-        tri_verts[..., :3] = cs.triangles
+    """``before_triangles(self)``: called once every other buffer is made (``uvs_view`` set),
+    before the triangles' own (n, 3, 4) array is: SceneRenderer waits there for the BVH. A mesh scene's preparation peaks
+    while the BVH builder runs (its working memory is ~135 bytes a triangle: 175 MB on 1.3M
+    triangles); the triangles' device array made during the build held the triangles twice
+    through that peak (the builder's (n, 3, 3) input and this copy), made after it never does."""
+
+    def __init__(self, device: Device, cs: CompiledScene, before_triangles: Callable[[SceneBuffers], object] | None = None):
         uv_records = cs.tri_uv_records
-        # the compiled scene's triangles and (u, v)s as views of these arrays (SceneRenderer
+        # the compiled scene's (u, v)s and triangles as views of these arrays (SceneRenderer
         # swaps them in: one copy of each per-triangle array in memory)
-        self.triangles_view = tri_verts[..., :3]
         self.uvs_view = uv_records[:, _UV : _UV + 6].reshape(-1, 3, 2)
         spheres = cs.spheres if len(cs.spheres) else np.zeros((0, 4), np.float32)
         buffers = {
-            "tri_verts": (tri_verts, np.float32),
             "tri_normals": (cs.tri_normals_and_tangents, np.float32),
             "tri_info": (cs.tri_info, np.int32),
             "spheres": (spheres, np.float32),
@@ -68,6 +72,12 @@ class SceneBuffers:
             array, dtype = buffers.pop(name)
             values[name] = _buffer(device, array, dtype)
             del array
+        if before_triangles is not None:
+            before_triangles(self)
+        tri_verts = aligned_zeros((len(cs.triangles), 3, 4), np.float32)
+        tri_verts[..., :3] = cs.triangles
+        self.triangles_view = tri_verts[..., :3]
+        values["tri_verts"] = _buffer(device, tri_verts, np.float32)
         self.buffers = list(values.values())
         values.update(n_lights=np.int32(cs.n_lights), env_light=np.int32(cs.env_light), n_materials=np.int32(len(cs.materials)))
         self.kernel_args = SceneArgs(SCENE_DATA_PARAMS.bind(values))

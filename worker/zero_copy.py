@@ -12,10 +12,15 @@ alive and unchanged while the buffer exists: the buffer holds a reference
 The kernels load rows as aligned vectors (float8 BVH rows, float16 lane tables),
 so the array is placed at an `ALIGN`-byte boundary: `aligned_empty` and
 `aligned_zeros` allocate arrays there, so that the big per-triangle arrays are
-born aligned; any other array is copied to one once.
+born aligned; any other array is copied to one once. `read_aligned` reads a
+file into such a buffer (a prepared BVH from the local store becomes the
+device's arrays where it lies: worker/bvh/prepared.py).
 """
 
 from __future__ import annotations
+
+import os
+from pathlib import Path
 
 import numpy as np
 
@@ -51,6 +56,20 @@ def aligned(array, dtype) -> np.ndarray:
     out = aligned_empty(a.shape, dtype)
     out[...] = a
     return out
+
+
+def read_aligned(path: str | Path) -> memoryview:
+    """A file's bytes in an ALIGN-aligned buffer, read into it directly (no bytes object, no copy).
+    A file that shrinks while it is read gives what was there (a blob's checks then refuse it)."""
+    with open(path, "rb", buffering=0) as f:
+        buf = aligned_empty(os.fstat(f.fileno()).st_size, np.uint8)
+        view, at = memoryview(buf), 0
+        while at < len(buf):
+            n = f.readinto(view[at:])
+            if not n:
+                break
+            at += n
+    return view[:at]
 
 
 def read_only_buffer(ctx, array, dtype=None):

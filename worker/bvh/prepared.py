@@ -24,7 +24,16 @@ itself) and never reads outside a buffer or loops in the traversal:
 
 What is not checked is whether the node boxes bound their children: a wrong
 box makes rays miss (a wrong image), not a fault. The format: the magic line,
-a JSON header, then the ``nodes`` and ``prims`` float32 arrays.
+the header's length, a JSON header padded with spaces so that the arrays start
+at an `ALIGN`-byte offset, then the ``nodes`` and ``prims`` float32 arrays.
+
+Memory (a 1.3M-triangle scene's blob is 62 MB, a quarter of its device
+buffers): `from_bytes` copies nothing. Its arrays are views of the blob, so
+that a blob read into an aligned buffer (worker/zero_copy.py: `read_aligned`,
+and the API client's `prepared`) becomes the device's BVH where it lies; the
+checks go through the packets `_CHECK_PACKETS` at a time, so their
+temporaries stay a few MB whatever the scene. `to_parts` is the blob as its
+three pieces, for a writer that needs no joined copy.
 """
 
 from __future__ import annotations
@@ -36,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..zero_copy import ALIGN
 from .build import (
     _KIND_SHIFT,
     _MAX_PACKETS,
@@ -70,6 +80,8 @@ _SOURCES = ("_build.c", "bvh_layout.h", "build.py")
 _HEADER_MAX = 64 * 1024
 _LEAF_ROWS = {0: TRI_ROWS, 1: SPH_ROWS, 2: PAR_ROWS}
 _STAT_KEYS_MAX = 64
+# Packets checked at once: 8192 triangle packets of 8 lanes gather 2.4 MB of vertices.
+_CHECK_PACKETS = 8192
 
 
 def _builder_version() -> str:
@@ -94,7 +106,8 @@ def geometry_key(triangles: np.ndarray, spheres: np.ndarray, pairs: np.ndarray, 
     return h.hexdigest()
 
 
-def to_bytes(bvh: BVH) -> bytes:
+def to_parts(bvh: BVH) -> list[bytes | memoryview]:
+    """The blob's pieces (magic and header, nodes, prims): the arrays' own memory, not copies."""
     header = {
         "format": FORMAT,
         "builder": BUILDER_VERSION,
@@ -105,15 +118,22 @@ def to_bytes(bvh: BVH) -> bytes:
         "stats": {k: v for k, v in bvh.stats.items() if isinstance(v, (int, float))},
     }
     head = json.dumps(header, separators=(",", ":")).encode()
+    head += b" " * (-(len(MAGIC) + 4 + len(head)) % ALIGN)  # the arrays at an ALIGN offset (JSON allows the spaces)
     nodes = np.ascontiguousarray(bvh.nodes, "<f4")
     prims = np.ascontiguousarray(bvh.prims, "<f4")
-    return b"".join([MAGIC, struct.pack("<I", len(head)), head, nodes.tobytes(), prims.tobytes()])
+    return [MAGIC + struct.pack("<I", len(head)) + head, memoryview(nodes).cast("B"), memoryview(prims).cast("B")]
 
 
-def from_bytes(data: bytes, triangles: np.ndarray, spheres: np.ndarray) -> BVH:
-    """The BVH in ``data``, checked against this worker's geometry (module docstring); ValueError
-    when anything is off."""
-    view = memoryview(data)
+def to_bytes(bvh: BVH) -> bytes:
+    """The blob: `to_parts` joined (one copy of the arrays)."""
+    return b"".join(to_parts(bvh))
+
+
+def from_bytes(data: bytes | memoryview | np.ndarray, triangles: np.ndarray, spheres: np.ndarray) -> BVH:
+    """The BVH in ``data`` (any buffer), checked against this worker's geometry (module docstring);
+    ValueError when anything is off. Its arrays are views of ``data`` (read-only where it is),
+    which they keep alive: aligned when ``data`` is and its header is padded (`to_parts`)."""
+    view = memoryview(data).cast("B")
     if bytes(view[: len(MAGIC)]) != MAGIC or len(view) < len(MAGIC) + 4:
         raise ValueError("not a prepared BVH")
     (n_head,) = struct.unpack_from("<I", view, len(MAGIC))
@@ -136,8 +156,9 @@ def from_bytes(data: bytes, triangles: np.ndarray, spheres: np.ndarray) -> BVH:
     body = start + n_head
     if len(view) != body + 4 * (n_nodes + n_prims):
         raise ValueError("prepared BVH: truncated or oversized")
-    nodes = np.frombuffer(view, "<f4", n_nodes, body).astype(np.float32)
-    prims = np.frombuffer(view, "<f4", n_prims, body + 4 * n_nodes).astype(np.float32)
+    # views, not copies (astype copies only on a big-endian host, where "<f4" is not float32)
+    nodes = np.frombuffer(view, "<f4", n_nodes, body).astype(np.float32, copy=False)
+    prims = np.frombuffer(view, "<f4", n_prims, body + 4 * n_nodes).astype(np.float32, copy=False)
     tris = np.ascontiguousarray(triangles, np.float32).reshape(-1, 3, 3)
     sph = np.ascontiguousarray(spheres, np.float32).reshape(-1, 4)
     leaves = _tree_leaves(nodes, root)
@@ -192,7 +213,8 @@ def _check_leaves(leaves: np.ndarray, rows: np.ndarray, tris: np.ndarray, sph: n
         first = np.repeat(offset[mine], packets[mine])  # every packet's first row
         within = np.arange(first.size) - np.repeat(np.cumsum(packets[mine]) - packets[mine], packets[mine])
         first = first + within * n_rows
-        _check_packets(k, first, rows, tris, sph)
+        for at in range(0, len(first), _CHECK_PACKETS):  # a few MB of temporaries at a time
+            _check_packets(k, first[at : at + _CHECK_PACKETS], rows, tris, sph)
 
 
 def _ids(rows: np.ndarray, first: np.ndarray, row: int, count: int) -> np.ndarray:
