@@ -32,6 +32,7 @@ import numpy as np
 from .bvh import prepared
 from .bvh.build import BVH
 from .geometry import GeometryBuffers
+from .heap_trim import trim_heap
 from .zero_copy import aligned, read_aligned
 
 log = logging.getLogger("clfarm.worker.bvh")
@@ -132,7 +133,10 @@ def _fetched(share: BvhShare, key: str, triangles: np.ndarray, spheres: np.ndarr
 
 def align_bvh(bvh: BVH) -> None:
     """The BVH's arrays as ALIGN-aligned float32 arrays, one at a time (the builder's output is
-    freed as each is copied): the upload then uses them as they are, without a copy of its own."""
+    freed as each is copied): the upload then uses them as they are, without a copy of its own.
+    The builder's freed working memory goes back to the system first (worker/heap_trim.py): the
+    copies would otherwise come on top of it (a farm worker's peak on the 1.3M-triangle statue)."""
+    trim_heap()
     bvh.nodes = aligned(bvh.nodes, np.float32)
     bvh.prims = aligned(bvh.prims, np.float32)
 

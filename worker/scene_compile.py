@@ -513,15 +513,21 @@ def _file_vertex_colors(shape: Mesh, assets: AssetSource, n_vertices: int) -> np
     return ply_vertex_colors(assets.source_bytes(shape.file, shape.asset), n_vertices)
 
 
-def _joined(chunks: list[np.ndarray], row_shape: tuple, dtype) -> np.ndarray:
+def _joined(chunks: list, row_shape: tuple, dtype) -> np.ndarray:
     """np.concatenate(chunks) into a new aligned array (worker/zero_copy.py: a device buffer
-    can be made over it without a copy); the list is emptied as its chunks are copied."""
-    out = aligned_empty((sum(len(c) for c in chunks), *row_shape), dtype)
+    can be made over it without a copy); the list is emptied as its chunks are copied. A chunk
+    may be an int instead: that many rows of zeros, never written (their pages take no RAM:
+    `aligned_zeros`)."""
+    rows = [c if isinstance(c, int) else len(c) for c in chunks]
+    make = aligned_zeros if any(isinstance(c, int) for c in chunks) else aligned_empty
+    out = make((sum(rows), *row_shape), dtype)
     at = 0
     while chunks:
         c = chunks.pop(0)
-        out[at : at + len(c)] = c
-        at += len(c)
+        n = c if isinstance(c, int) else len(c)
+        if not isinstance(c, int):
+            out[at : at + n] = c
+        at += n
     return out
 
 
@@ -597,7 +603,8 @@ def compile_scene(
             return named[m]
         return add_record(m, f"shapes[{si}].material")
 
-    tri_chunks, nrm_chunks, uv_chunks, info_chunks, owner_chunks = [], [], [], [], []
+    tri_chunks, uv_chunks, info_chunks, owner_chunks = [], [], [], []
+    nrm_chunks: list[np.ndarray | int] = []
     tan_chunks: list[np.ndarray | None] = []  # per triangle shape: its vertex tangents, where its material needs them
     col_chunks: list[np.ndarray | None] = []  # per triangle shape: its vertex colours (a mesh's `colors`), or None
     pair_chunks: list[np.ndarray] = []  # candidate parallelograms: each quad's two triangles
@@ -641,7 +648,7 @@ def compile_scene(
             n_tris += 2
             tri_chunks.append(world32)
             tan_chunks.append(None)  # (the contract refuses normal maps on disks)
-            nrm_chunks.append(np.zeros((2, 3, 4), np.float32))
+            nrm_chunks.append(2)  # (zero rows)
             uv_chunks.append(uvs)
             col_chunks.append(None)
             info_chunks.append(np.array([(mat, -1, emission, flags | PRIM_FLAG_DISK)] * 2, np.int32))
@@ -670,9 +677,10 @@ def compile_scene(
         # (each row's product is its own), a third of the arithmetic and no (n, 3, 3) float64 copy.
         world_v = transform_points(matrix, verts)
         world32 = world_v.astype(np.float32)[faces]
-        nrm4 = np.zeros((len(faces), 3, 4), np.float32)
+        nrm4: np.ndarray | int = len(faces)  # without shading normals: zero rows, never written (_joined)
         normals = None
         if vnrms is not None:
+            nrm4 = np.zeros((len(faces), 3, 4), np.float32)
             normals = transform_normals(matrix, vnrms)[faces]
             if shape.flip_normals:
                 normals = -normals

@@ -67,7 +67,7 @@ class SceneBuffers:
             "envmap": (cs.envmap, np.float32),
         }
         # one at a time, each array dropped once its buffer holds it (tri_uv_records is made here)
-        values: dict = {}
+        values: dict = {"tri_verts": None}  # (made last, listed first as before)
         for name in list(buffers):
             array, dtype = buffers.pop(name)
             values[name] = _buffer(device, array, dtype)

@@ -39,9 +39,15 @@ def aligned_empty(shape, dtype) -> np.ndarray:
 
 
 def aligned_zeros(shape, dtype) -> np.ndarray:
-    out = aligned_empty(shape, dtype)
-    out.fill(0)
-    return out
+    """A zeroed C-contiguous array at an ALIGN-byte boundary. Its memory comes zeroed from the
+    system (calloc: fresh pages for a large array), so pages that are never written take no
+    RAM: a flat-shaded mesh's shading-normal rows stay zeros the device only reads."""
+    dt = np.dtype(dtype)
+    shape = (shape,) if np.ndim(shape) == 0 else tuple(int(s) for s in shape)
+    nbytes = int(np.prod(shape, dtype=np.int64)) * dt.itemsize
+    raw = np.zeros(nbytes + ALIGN, np.uint8)
+    at = (-raw.ctypes.data) % ALIGN
+    return raw[at : at + nbytes].view(dt).reshape(shape)
 
 
 def is_aligned(array: np.ndarray) -> bool:
