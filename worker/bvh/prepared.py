@@ -31,7 +31,7 @@ Memory (a 1.3M-triangle scene's blob is 62 MB, a quarter of its device
 buffers): `from_bytes` copies nothing. Its arrays are views of the blob, so
 that a blob read into an aligned buffer (worker/zero_copy.py: `read_aligned`,
 and the API client's `prepared`) becomes the device's BVH where it lies; the
-checks go through the packets `_CHECK_PACKETS` at a time, so their
+checks go through the leaves `_CHECK_LEAVES` at a time, so their
 temporaries stay a few MB whatever the scene. `to_parts` is the blob as its
 three pieces, for a writer that needs no joined copy.
 """
@@ -80,8 +80,8 @@ _SOURCES = ("_build.c", "bvh_layout.h", "build.py")
 _HEADER_MAX = 64 * 1024
 _LEAF_ROWS = {0: TRI_ROWS, 1: SPH_ROWS, 2: PAR_ROWS}
 _STAT_KEYS_MAX = 64
-# Packets checked at once: 8192 triangle packets of 8 lanes gather 2.4 MB of vertices.
-_CHECK_PACKETS = 8192
+# Leaves checked at once: at most 8 packets each, 8192 triangle packets of 8 lanes gather 2.4 MB of vertices.
+_CHECK_LEAVES = 1024
 
 
 def _builder_version() -> str:
@@ -197,7 +197,12 @@ def _tree_leaves(nodes: np.ndarray, root: int) -> np.ndarray:
 
 def _check_leaves(leaves: np.ndarray, rows: np.ndarray, tris: np.ndarray, sph: np.ndarray) -> None:
     """Every leaf's packets inside ``rows`` (prims as rows of packet_width lanes), and every
-    lane's primitive equal to this worker's geometry."""
+    lane's primitive equal to this worker's geometry: `_CHECK_LEAVES` leaves at a time."""
+    for at in range(0, len(leaves), _CHECK_LEAVES):
+        _check_leaf_chunk(leaves[at : at + _CHECK_LEAVES], rows, tris, sph)
+
+
+def _check_leaf_chunk(leaves: np.ndarray, rows: np.ndarray, tris: np.ndarray, sph: np.ndarray) -> None:
     code = ~leaves.astype(np.int64) & 0x7FFFFFFF
     kind = code >> _KIND_SHIFT
     packets = ((code >> _PACKETS_SHIFT) & (_MAX_PACKETS - 1)) + 1
@@ -213,8 +218,7 @@ def _check_leaves(leaves: np.ndarray, rows: np.ndarray, tris: np.ndarray, sph: n
         first = np.repeat(offset[mine], packets[mine])  # every packet's first row
         within = np.arange(first.size) - np.repeat(np.cumsum(packets[mine]) - packets[mine], packets[mine])
         first = first + within * n_rows
-        for at in range(0, len(first), _CHECK_PACKETS):  # a few MB of temporaries at a time
-            _check_packets(k, first[at : at + _CHECK_PACKETS], rows, tris, sph)
+        _check_packets(k, first, rows, tris, sph)
 
 
 def _ids(rows: np.ndarray, first: np.ndarray, row: int, count: int) -> np.ndarray:
