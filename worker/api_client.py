@@ -66,7 +66,7 @@ def _aligned_body(resp: httpx.Response) -> memoryview:
         at += len(chunk)
     if at != len(buf):
         raise _Unavailable(f"the body ended after {at} of {len(buf)} bytes")
-    return memoryview(buf)
+    return buf.data
 
 
 class _Slices:

@@ -69,7 +69,7 @@ def read_aligned(path: str | Path) -> memoryview:
     A file that shrinks while it is read gives what was there (a blob's checks then refuse it)."""
     with open(path, "rb", buffering=0) as f:
         buf = aligned_empty(os.fstat(f.fileno()).st_size, np.uint8)
-        view, at = memoryview(buf), 0
+        view, at = buf.data, 0
         while at < len(buf):
             n = f.readinto(view[at:])
             if not n:

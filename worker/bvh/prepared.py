@@ -121,7 +121,7 @@ def to_parts(bvh: BVH) -> list[bytes | memoryview]:
     head += b" " * (-(len(MAGIC) + 4 + len(head)) % ALIGN)  # the arrays at an ALIGN offset (JSON allows the spaces)
     nodes = np.ascontiguousarray(bvh.nodes, "<f4")
     prims = np.ascontiguousarray(bvh.prims, "<f4")
-    return [MAGIC + struct.pack("<I", len(head)) + head, memoryview(nodes).cast("B"), memoryview(prims).cast("B")]
+    return [MAGIC + struct.pack("<I", len(head)) + head, *(a.data.cast("B") if a.size else b"" for a in (nodes, prims))]
 
 
 def to_bytes(bvh: BVH) -> bytes:
@@ -129,12 +129,15 @@ def to_bytes(bvh: BVH) -> bytes:
     return b"".join(to_parts(bvh))
 
 
-def from_bytes(data: bytes | memoryview | np.ndarray, triangles: np.ndarray, spheres: np.ndarray) -> BVH:
+def from_bytes(data: bytes | memoryview, triangles: np.ndarray, spheres: np.ndarray) -> BVH:
     """The BVH in ``data`` (any buffer), checked against this worker's geometry (module docstring);
     ValueError when anything is off. Its arrays are views of ``data`` (read-only where it is),
     which they keep alive: aligned when ``data`` is and its header is padded (`to_parts`)."""
-    view = memoryview(data).cast("B")
-    if bytes(view[: len(MAGIC)]) != MAGIC or len(view) < len(MAGIC) + 4:
+    view = memoryview(data)
+    if view.nbytes < len(MAGIC) + 4:
+        raise ValueError("not a prepared BVH")
+    view = view.cast("B")  # (bytes whatever the buffer's format)
+    if bytes(view[: len(MAGIC)]) != MAGIC:
         raise ValueError("not a prepared BVH")
     (n_head,) = struct.unpack_from("<I", view, len(MAGIC))
     start = len(MAGIC) + 4
