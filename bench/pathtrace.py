@@ -16,6 +16,10 @@ load, render, write the EXR), and prints ours / Mitsuba's wall time (the target 
 <= 1/1.5). ``--skip-scalar`` and ``--skip-cycles`` leave those anchors out.
 docs/benchmarks.md has the figures and how they were measured.
 
+Its peak RSS is that of a process that rendered the scene once before (the warm-up);
+``python -m bench.memory`` reports the preparation's peak per case (first and second
+``clfarm render --in-process``, farm workers that build or fetch the BVH).
+
 ``python -m bench.pathtrace [--spp 64]`` renders examples/cornell-box.json with
 clfarm's path tracer and, when the ``mitsuba`` package is installed, the same scene
 (``mi.cornell_box()``) with Mitsuba's ``scalar_rgb`` and ``llvm_ad_rgb`` variants

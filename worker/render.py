@@ -86,6 +86,7 @@ class SceneRenderer:
         # `preparing` stage with them): meshes and textures, BVH and upload, programs.
         step = on_prepare or (lambda phase, k, n: None)
         step("scene", 0, len(PREPARE_STEPS))
+        trim_heap()  # what an earlier scene's render freed (a worker's previous job: ~65 MB after a 1.3M statue)
         self.scene = scene
         self.assets = assets
         self.device = device or default_device()
