@@ -10,7 +10,7 @@ worker/zero_copy.py, the API client's prepared-BVH calls):
 * the API client streams a blob into an aligned buffer (a truncated body is retried) and
   sends one as its pieces with a Content-Length, not chunked and not joined;
 * a SceneRenderer that fetches its BVH allocates at most 1.6x its device buffers on the way
-  (tracemalloc: numpy's and Python's allocations; 2.06x before these changes).
+  (tracemalloc: numpy's and Python's allocations; 2.05x before these changes).
 """
 
 from __future__ import annotations

@@ -38,10 +38,11 @@ class SceneArgs(list):
 
 class SceneBuffers:
     """``before_triangles(self)``: called once every other buffer is made (``uvs_view`` set),
-    before the triangles' own (n, 3, 4) array is: SceneRenderer waits there for the BVH. A mesh scene's preparation peaks
-    while the BVH builder runs (its working memory is ~135 bytes a triangle: 175 MB on 1.3M
-    triangles); the triangles' device array made during the build held the triangles twice
-    through that peak (the builder's (n, 3, 3) input and this copy), made after it never does."""
+    before the triangles' own (n, 3, 4) array is: SceneRenderer waits there for the BVH. A
+    mesh scene's preparation peaks while the BVH builder runs (its working memory is ~135
+    bytes a triangle: 175 MB on 1.3M triangles); the triangles' device array made during the
+    build held the triangles twice through that peak (the builder's (n, 3, 3) input and this
+    copy), made after it never does."""
 
     def __init__(self, device: Device, cs: CompiledScene, before_triangles: Callable[[SceneBuffers], object] | None = None):
         uv_records = cs.tri_uv_records
