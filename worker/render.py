@@ -2,7 +2,9 @@
 
 A `SceneRenderer` makes one scene resident: meshes are loaded and put in
 world space, the BVH is built (on a thread of its own, while the scene buffers
-upload) and every buffer is uploaded once, in the constructor; `render_tile` then only launches kernels. A tile is rendered in
+upload; the triangles' own buffer after it, so that they are never held twice
+while the builder's working memory peaks) and every buffer is uploaded once, in
+the constructor; `render_tile` then only launches kernels. A tile is rendered in
 sample passes (``samples_per_pass`` samples per pixel each) so that a worker
 can check for cancellation and renew its lease between passes.
 
@@ -48,6 +50,7 @@ from .bvh.refit import AVAILABLE as refit_available
 from .bvh.refit import topology_key
 from .bvh_sharing import BvhShare, SharingStats, build_or_fetch
 from .film import SampleBuffers, TileFilm
+from .heap_trim import trim_heap
 from .integrators import make_integrator
 from .integrators.bdpt import BidirectionalTracer
 from .scene_cache import GeometryCache, geometry_key
@@ -88,6 +91,7 @@ class SceneRenderer:
         # `preparing` stage with them): meshes and textures, BVH and upload, programs.
         step = on_prepare or (lambda phase, k, n: None)
         step("scene", 0, len(PREPARE_STEPS))
+        trim_heap()  # what an earlier scene's render freed (a worker's previous job: ~65 MB after a 1.3M statue)
         self.scene = scene
         self.assets = assets
         self.device = device or default_device()
@@ -134,13 +138,20 @@ class SceneRenderer:
                     refit = resident_geometry.refit_or_build
                     started["build"] = pool.submit(refit, source, g.triangles, g.spheres, g.parallelograms, cache.max_sah_ratio, build)
 
+        def geometry_ready(sb: SceneBuffers) -> None:
+            # The per-triangle arrays the device holds are not kept twice: the compiled scene's
+            # (u, v)s become views of the device's arrays now, its triangles once the BVH has
+            # read them. The triangles' device array is made after the BVH (SceneBuffers): the
+            # builder's working memory, the preparation's peak, is freed by then.
+            cs.tri_uvs = sb.uvs_view
+            if started["cached"] is None:
+                started["geometry"] = started.pop("build").result()  # (the future held the builder's input)
+                trim_heap()
+
         try:
             self.compiled = cs = compile_scene(scene, assets, on_geometry=start_geometry)
-            self.scene_buffers = SceneBuffers(self.device, cs)
-            # The per-triangle arrays the device holds are not kept twice: the compiled scene's
-            # (u, v)s and, once the BVH has read them, its triangles become views of the
-            # device's arrays (the same float32 values), before the BVH upload's copies.
-            cs.tri_uvs = self.scene_buffers.uvs_view
+            trim_heap()  # the mesh load's temporaries, before the scene buffers (worker/heap_trim.py)
+            self.scene_buffers = SceneBuffers(self.device, cs, before_triangles=geometry_ready)
             cached = started["cached"]
             self.bvh_built = cached is None
             self.bvh_refit = False
@@ -155,6 +166,7 @@ class SceneRenderer:
                 self.bvh_built = not self.bvh_refit
                 self.bvh_seconds = made.seconds
             else:
+<<<<<<< HEAD
                 self.geometry = started.pop("build").result()
                 self.bvh_seconds = self.geometry.build_seconds
         finally:
@@ -170,6 +182,19 @@ class SceneRenderer:
         elif cached is None:
             # the host BVH arrays let go one by one as they are uploaded: no second copy of both
             self.device_geometry = self.geometry.upload(self.device, cs.alpha_masks, drop_host=True)
+=======
+                self.geometry = started.pop("geometry")
+        finally:
+            pool.shutdown(wait=True)
+        cs.triangles = self.scene_buffers.triangles_view
+        if cached is None:
+            # the host BVH arrays are aligned (worker/bvh_sharing.py): the buffers are made over
+            # them, no copy; the BVH lets go of them as it goes
+            self.device_geometry = self.geometry.upload(self.device, cs.alpha_masks, drop_host=True)
+            if started["cache"] is not None:
+                started["cache"].put(started["key"], (self.geometry, self.device_geometry))
+        trim_heap()  # what the BVH build or fetch and the uploads freed
+>>>>>>> h-rss
         self.max_tile = scene.film.tile_size
         # PoCL spends ~0.7 ms per enqueue: passes get at least MIN_PASS_ITEMS samples
         # (32 spp for a 32x32 tile, ~12 ms of the path tracer on one core here), which
