@@ -145,7 +145,8 @@ class SceneRenderer:
             # builder's working memory, the preparation's peak, is freed by then.
             cs.tri_uvs = sb.uvs_view
             if started["cached"] is None:
-                started["geometry"] = started.pop("build").result()  # (the future held the builder's input)
+                # a Geometry, or a sequence frame's PreparedGeometry (built or refit); the future held the builder's input
+                started["made"] = started.pop("build").result()
                 trim_heap()
 
         try:
@@ -160,14 +161,13 @@ class SceneRenderer:
             if cached is not None:
                 self.geometry, self.device_geometry = cached.geometry, cached.device
             elif started["cache"] is not None:
-                made: resident_geometry.PreparedGeometry = started.pop("build").result()  # (the future holds the input)
+                made: resident_geometry.PreparedGeometry = started.pop("made")
                 self.geometry, prepared = made.geometry, made
                 self.bvh_refit = made.refit is not None
                 self.bvh_built = not self.bvh_refit
                 self.bvh_seconds = made.seconds
             else:
-<<<<<<< HEAD
-                self.geometry = started.pop("build").result()
+                self.geometry = started.pop("made")
                 self.bvh_seconds = self.geometry.build_seconds
         finally:
             pool.shutdown(wait=True)
@@ -180,21 +180,10 @@ class SceneRenderer:
             )
             started["cache"].put(started["key"], item, refit=self.bvh_refit)
         elif cached is None:
-            # the host BVH arrays let go one by one as they are uploaded: no second copy of both
-            self.device_geometry = self.geometry.upload(self.device, cs.alpha_masks, drop_host=True)
-=======
-                self.geometry = started.pop("geometry")
-        finally:
-            pool.shutdown(wait=True)
-        cs.triangles = self.scene_buffers.triangles_view
-        if cached is None:
             # the host BVH arrays are aligned (worker/bvh_sharing.py): the buffers are made over
             # them, no copy; the BVH lets go of them as it goes
             self.device_geometry = self.geometry.upload(self.device, cs.alpha_masks, drop_host=True)
-            if started["cache"] is not None:
-                started["cache"].put(started["key"], (self.geometry, self.device_geometry))
         trim_heap()  # what the BVH build or fetch and the uploads freed
->>>>>>> h-rss
         self.max_tile = scene.film.tile_size
         # PoCL spends ~0.7 ms per enqueue: passes get at least MIN_PASS_ITEMS samples
         # (32 spp for a 32x32 tile, ~12 ms of the path tracer on one core here), which
