@@ -29,7 +29,9 @@ Events are read in bursts: after a read that found some, the stream waits
 tile, a tile every few milliseconds on a farm) come a few dozen per read
 rather than one: each read of the stream cost the API about as much CPU as
 storing a small tile (docs/farm-overhead.md). A watcher sees them at most
-that much later.
+that much later. Each read's messages go out as one write (`job_event_bursts`,
+`encode_burst`): the same bytes as one message per write, without passing the
+API's ASGI middleware once per message.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ from collections.abc import AsyncIterator, Awaitable, Callable
 from typing import cast
 
 import redis.asyncio as aioredis
+from sse_starlette.event import ServerSentEvent
 
 from .jobs import TERMINAL_STATES
 from .protocol.connection import MAX_BLOCK_SECONDS
@@ -109,12 +112,20 @@ def sse(event: str, data: dict, event_id: str | None = None) -> dict:
     return msg
 
 
-async def job_events(
+def encode_burst(burst: list[dict], sep: str = "\r\n") -> bytes:
+    """A burst of SSE messages as the bytes of one write: what they would be sent as one by one, joined."""
+    return b"".join(ServerSentEvent(**message, sep=sep).encode() for message in burst)
+
+
+async def job_event_bursts(
     events: AsyncEvents,
     job_id: str,
     last_event_id: str | None,
     snapshot: Callable[[], Awaitable[dict | None]],
-) -> AsyncIterator[dict]:
+) -> AsyncIterator[list[dict]]:
+    """The job's SSE messages, a list per read of its stream: the SSE endpoint sends each list
+    as one write (each message through the ASGI stack on its own cost the API about a tenth of
+    a millisecond, three messages per tile)."""
     if last_event_id:
         after, derived_sent = split_id(last_event_id)
         if not derived_sent:
@@ -122,29 +133,32 @@ async def job_events(
             for eid, kind, data in await events.read_one(job_id, after):
                 progress = _derived(kind, data)
                 if progress is not None:
-                    yield sse("progress", progress, derived_id(eid))
+                    yield [sse("progress", progress, derived_id(eid))]
     else:
         # Read the position first: an event between this and the snapshot is sent
         # twice at worst (harmless), never lost.
         after = await events.last_id(job_id)
         snap = await snapshot()
         if snap is None:
-            yield sse("error", {"message": f"job {job_id} not found"})
+            yield [sse("error", {"message": f"job {job_id} not found"})]
             return
-        yield sse("snapshot", snap, derived_id(after))
+        yield [sse("snapshot", snap, derived_id(after))]
         if snap.get("state") in TERMINAL:
             return
     while True:
         batch = await events.read(job_id, after, block=1.0)
         ended = False
+        burst = []
         for eid, kind, data in batch:
             after = eid
-            yield sse(kind, data, eid)
+            burst.append(sse(kind, data, eid))
             progress = _derived(kind, data)
             if progress is not None:
-                yield sse("progress", progress, derived_id(eid))
+                burst.append(sse("progress", progress, derived_id(eid)))
             if kind == "state" and data.get("state") in TERMINAL:
                 ended = True
+        if burst:
+            yield burst
         if ended:
             return
         if batch:
@@ -152,8 +166,8 @@ async def job_events(
         else:
             state = await events.job_state(job_id)
             if state is None:
-                yield sse("error", {"message": f"job {job_id} was deleted"})
+                yield [sse("error", {"message": f"job {job_id} was deleted"})]
                 return
             if state in TERMINAL and not await events.read(job_id, after, block=0.001):
-                yield sse("state", {"state": state, "previous": None})
+                yield [sse("state", {"state": state, "previous": None})]
                 return

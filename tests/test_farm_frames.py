@@ -15,6 +15,7 @@ import pytest
 from farm_fixtures import exr_channels, farm_factory, render_in_process, shared_farm, tiny_scene  # noqa: F401
 
 from service.frame_ranges import FrameRange, FrameRangeError, apply_range, frame_name, parse_range, sequence_pattern
+from service.imaging.preview import srgb_encode
 from service.scene.frame_document import frame_document
 
 
@@ -33,6 +34,14 @@ def camera_sequence(width: int = 32, height: int = 24, tile: int = 16, spp: int 
         ],
     }
     return scene
+
+
+def png_pixels(data: bytes, path) -> np.ndarray:
+    """The (h, w, 3) uint8 pixels of PNG bytes (OpenImageIO reads files: written to ``path`` first)."""
+    import OpenImageIO as oiio
+
+    path.write_bytes(data)
+    return oiio.ImageBuf(str(path)).get_pixels(oiio.UINT8)
 
 
 def frame_rgba(path) -> np.ndarray:
@@ -123,8 +132,15 @@ def test_a_sequence_through_the_farm_equals_the_in_process_stills_frame_by_frame
     assert not np.array_equal(first, last), "the camera moved"
     # The frames' own routes: a preview per frame, NAME.####.exr, clear errors.
     http = c.http
+    # A done frame's preview is made on its first GET (none is written with the frame) and kept.
+    kept = shared_farm.data / "jobs" / res["id"] / "frames" / "2.png"
+    assert not kept.exists(), "a frame's preview is made when asked for, not with the frame"
     png = http.get(f"/v1/jobs/{res['id']}/frames/2/preview.png")
     assert png.status_code == 200 and png.content.startswith(b"\x89PNG")
+    assert kept.read_bytes() == png.content and http.get(f"/v1/jobs/{res['id']}/frames/2/preview.png").content == png.content
+    shown = png_pixels(png.content, tmp_path / "preview.png")
+    expected = (srgb_encode(frame_rgba(tmp_path / "f2.exr")[..., :3]) * 255.0 + 0.5).astype(np.uint8)
+    np.testing.assert_array_equal(shown, expected, err_msg="the preview is the frame, tone-mapped")
     r = http.get(f"/v1/jobs/{res['id']}/frames/3/image.exr")
     assert r.status_code == 200 and 'filename="seq.0003.exr"' in r.headers["content-disposition"]
     r = http.get(f"/v1/jobs/{res['id']}/frames/9")
@@ -224,6 +240,8 @@ def test_cli_submit_frames_wait_retry_frame_and_fetch_one_frame(shared_farm, tmp
         fetch_frames(shared_farm.client, jid, tmp_path / "x.exr", 3, None)
     with pytest.raises(FrameRangeError, match="-o: .* sequence of 2 frames; name them with #"):
         fetch_frames(shared_farm.client, jid, tmp_path / "all.exr", None, None)
+    kept = shared_farm.data / "jobs" / jid / "frames" / "4.png"
+    assert shared_farm.client.http.get(f"/v1/jobs/{jid}/frames/4/preview.png").status_code == 200 and kept.is_file()
     # retry --frame renders frame 4 again (it was done: all its tiles); the job is done again, the same bits.
     again = clfarm("retry", jid, "--frame", 4, env=env)
     assert again.returncode == 0 and again.stdout.split()[0] == jid, again.stderr
@@ -232,6 +250,7 @@ def test_cli_submit_frames_wait_retry_frame_and_fetch_one_frame(shared_farm, tmp
     assert job["state"] == "done" and job["frames_done"] == 2
     frame4 = shared_farm.client.frame(jid, 4)
     assert all(t["attempts"] == 1 and t["state"] == "done" for t in frame4["tiles"]), "rendered again from attempt 0"
+    assert not kept.exists(), "the frame's assembly removed its old preview (the next GET makes one of the new tiles)"
     after = tmp_path / "after.exr"
     assert clfarm("fetch", jid, "--frame", 4, "-o", after, env=env).returncode == 0
     assert np.array_equal(frame_rgba(before), frame_rgba(after))

@@ -4,9 +4,17 @@ The queue answers ``frame`` to the upload that completes a frame's last tile
 (`service.protocol.frames`); that API instance assembles the frame in its
 assembly thread: the frame's tiles (task ``index * frame_tiles + tile``) are
 added in grid order, as for a still, and the image is written as
-``frames/<k>.exr`` with its preview ``frames/<k>.png`` (k the scene frame
-number), with the metadata of ``scene_at(scene, k)``. Then `frame_done`
-records it and the ``frame`` event says ``done``.
+``frames/<k>.exr`` (k the scene frame number), with the metadata of
+``scene_at(scene, k)``. Then `frame_done` records it and the ``frame`` event
+says ``done``.
+
+A done frame's preview ``frames/<k>.png`` is made on its first GET
+(`frame_preview_png`, from the frame's tiles, as the live preview is) and kept:
+a sequence whose previews nobody looks at does not pay a PNG per frame (about
+4 ms of the API's CPU per 128² frame, docs/farm-overhead.md). An assembly
+removes the frame's kept preview first (a retried frame's old one), under the
+preview lock that a preview being made holds too, so no preview of the tiles
+before an assembly outlives it.
 
 The job's single finalize (every tile done) assembles every frame not
 recorded yet — one whose assembler died, one whose tile file was lost (those
@@ -22,10 +30,10 @@ from collections import OrderedDict
 from concurrent.futures import ThreadPoolExecutor
 
 from .. import __version__, render_cache
-from ..atomicfile import private_dir
+from ..atomicfile import private_dir, write_atomic
 from ..imaging.assemble import FilmAccumulator
 from ..imaging.exr import write_frame
-from ..imaging.preview import png_bytes, write_png
+from ..imaging.preview import png_bytes
 from ..jobs import Job
 from ..protocol.queue import Queue
 from ..protocol.tile_result import TileResult
@@ -89,7 +97,9 @@ class FrameAssembly:
         grid = tile_grid(scene.film)
         first = index * len(grid)
         missing = []
+        frame = job.frame_start + index * job.frame_step
         with self._preview_lock:
+            self.storage.frame_preview_path(job_id, frame).unlink(missing_ok=True)  # a retried frame's old preview
             acc = self._accumulator(accumulator_key(job_id, index), scene)
             for tile in grid:
                 if tile.index in acc.tiles_added:
@@ -102,12 +112,10 @@ class FrameAssembly:
             if missing:
                 return missing
             image = acc.image()
-        frame = job.frame_start + index * job.frame_step
         started = job.running_at or job.created_at
         seconds = max(0.0, self.queue.now() - started)
         private_dir(self.storage.frame_image_path(job_id, frame).parent)
         write_frame(self.storage.frame_image_path(job_id, frame), image, self._frame_scene(scene, frame), seconds, __version__)
-        write_png(self.storage.frame_preview_path(job_id, frame), image)
         self.queue.frame_done(job_id, index)
         with self._lock:
             self._previews.pop((accumulator_key(job_id, index), 0), None)
@@ -134,8 +142,9 @@ class FrameAssembly:
         if self.queue.finish_assembly(job_id, max(0.0, self.queue.now() - started)):
             render_cache.remember(self.queue, scene, job)
 
-    def frame_preview_png(self, job_id: str, job: Job, index: int) -> bytes | None:
-        """The live preview of frame ``index``: its tiles done so far."""
+    def frame_preview_png(self, job_id: str, job: Job, index: int, keep: bool = False) -> bytes | None:
+        """The preview of frame ``index``: its tiles done so far. ``keep`` (the frame is done):
+        also stored as the frame's preview, which later GETs serve as a file."""
         scene = self.scene(job_id)
         if scene is None:
             return None
@@ -143,8 +152,15 @@ class FrameAssembly:
         tasks = list(range(index * ft, index * ft + ft))
         with self._preview_lock:
             acc = self._accumulator(accumulator_key(job_id, index), scene)
-            for n, state in zip(tasks, self.queue.task_states(job_id, "tile", tasks), strict=False):
+            states = self.queue.task_states(job_id, "tile", tasks)
+            for n, state in zip(tasks, states, strict=False):
                 path = self.storage.tile_path(job_id, n)
                 if state == "done" and (n - index * ft) not in acc.tiles_added and path.is_file():
                     acc.add(TileResult.read_exr(path))
-            return png_bytes(acc.image())
+            png = png_bytes(acc.image())
+            if keep and len(acc.tiles_added) == ft:
+                frame = job.frame_start + index * job.frame_step
+                write_atomic(self.storage.frame_preview_path(job_id, frame), png, durable=False)
+                with self._lock:  # later GETs read the file
+                    self._previews.pop((accumulator_key(job_id, index), 0), None)
+            return png

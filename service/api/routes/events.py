@@ -17,7 +17,7 @@ from fastapi import APIRouter, Depends, Header, Request
 from sse_starlette.sse import EventSourceResponse
 from starlette.concurrency import run_in_threadpool
 
-from ...events import DERIVED, job_events, split_id
+from ...events import DERIVED, encode_burst, job_event_bursts, split_id
 from ...users import User
 from ..deps import ApiError, Farm, current_user, error_responses, get_farm, require_client
 from .jobs import JobPath, _job_or_404
@@ -25,6 +25,7 @@ from .jobs import JobPath, _job_or_404
 router = APIRouter(prefix="/v1/jobs", tags=["events"], dependencies=[Depends(require_client)])
 
 _ID_PART_MAX = 2**64 - 1  # a stream id is two unsigned 64-bit numbers
+SEP = "\r\n"  # the line separator of every message (sse_starlette's default)
 
 
 def _event_id(value: str) -> tuple[int, int]:
@@ -69,4 +70,9 @@ async def job_event_stream(
         job = await run_in_threadpool(farm.queue.get_job, job_id, tiles=False)
         return None if job is None else job.model_dump(mode="json")
 
-    return EventSourceResponse(job_events(farm.events, job_id, last_event_id, snapshot), ping=10)
+    async def writes():
+        # One write per burst of the stream (bytes pass through EventSourceResponse as they are).
+        async for burst in job_event_bursts(farm.events, job_id, last_event_id, snapshot):
+            yield encode_burst(burst, SEP)
+
+    return EventSourceResponse(writes(), ping=10, sep=SEP)

@@ -87,13 +87,17 @@ def get_frame_image(job_id: str = JobPath, frame: int = FramePath, farm: Farm = 
 
 @router.get("/{job_id}/frames/{frame}/preview.png", responses={200: PNG, **error_responses(401, 404, 409, 422, 503)})
 def get_frame_preview(job_id: str = JobPath, frame: int = FramePath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)):
-    """The frame's stored preview once it is done; before, a live one of its finished tiles."""
+    """The frame's preview once it is done (made on the first GET, then kept); before, a live one of its finished tiles."""
     job = _job_or_404(farm, job_id, tiles=False, user=user)
     i = _index_or_404(job, frame)
     stored = farm.storage.frame_preview_path(job_id, frame) if job.frames > 1 else farm.storage.preview_path(job_id)
     if stored.is_file() and (job.frames > 1 or job.state == JobState.done):
         return FileResponse(stored, media_type="image/png", filename=file_name(job, frame, farm.settings.frame_padding, "png"))
-    png = farm.assembler.frame_preview_png(job_id, job, i) if job.frames > 1 else farm.assembler.preview_png(job_id, job.counts.total)
+    if job.frames > 1:  # a done frame's preview is made on its first GET, and kept
+        done = _frames(farm, job, [i])[0].state == FrameState.done
+        png = farm.assembler.frame_preview_png(job_id, job, i, keep=done)
+    else:
+        png = farm.assembler.preview_png(job_id, job.counts.total)
     if png is None:
         raise ApiError(404, f"job {job_id} not found")
     return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})
@@ -124,7 +128,7 @@ def sequence_preview(farm: Farm, job: Job) -> Response:
     stored = farm.storage.frame_preview_path(job.id, current.frame)
     if current.state == FrameState.done and stored.is_file():
         return FileResponse(stored, media_type="image/png")
-    png = farm.assembler.frame_preview_png(job.id, job, current.index)
+    png = farm.assembler.frame_preview_png(job.id, job, current.index, keep=current.state == FrameState.done)
     if png is None:
         raise ApiError(404, f"job {job.id} not found")
     return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})
