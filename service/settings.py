@@ -120,11 +120,12 @@ class Settings(BaseSettings):
     )
     scene_cache_size: int = Field(default=4, ge=1, description="scenes (with BVHs) a worker keeps resident")
     upload_batch_tiles: int = Field(
-        default=8,
+        default=32,
         ge=1,
         le=256,
         description="a worker uploads up to this many finished tiles of a job in one request (1: each on its own); "
-        "each HTTP request costs the API and the worker ~6 ms of CPU, more than a small tile's own handling",
+        "each HTTP request costs the API and the worker ~6 ms of CPU, more than a small tile's own handling "
+        "(a tile still waits at most upload_batch_seconds: the count only caps a batch of small, fast tiles)",
     )
     upload_batch_seconds: float = Field(
         default=0.5,
