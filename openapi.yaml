@@ -1356,7 +1356,8 @@ paths:
       tags:
       - frames
       summary: Get Frame Preview
-      description: The frame's stored preview once it is done; before, a live one of its finished tiles.
+      description: The frame's preview once it is done (made on the first GET, then kept); before, a live one of its finished
+        tiles.
       operationId: get_frame_preview_v1_jobs__job_id__frames__frame__preview_png_get
       security:
       - clientToken: []
