@@ -30,12 +30,15 @@ def _noise(p: np.ndarray, waves) -> np.ndarray:
 
 
 def _grid_triangles(idx: np.ndarray) -> np.ndarray:
-    """Two triangles per cell of a (rows, cols) vertex-index grid, counter-clockwise seen from +normal."""
+    """Two triangles per cell of a (rows, cols) vertex-index grid, counter-clockwise seen from the
+    side that first axis x second axis points to."""
     a = idx[:-1, :-1].ravel()
     b = idx[:-1, 1:].ravel()
     c = idx[1:, 1:].ravel()
     d = idx[1:, :-1].ravel()
-    return np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    # (rows run along the grid's first axis: a -> d; columns along its second: a -> b; the normal
+    # is first x second, +z for the terrain's (x, y) grid)
+    return np.concatenate([np.stack([a, c, b], 1), np.stack([a, d, c], 1)])
 
 
 def terrain(n_triangles: int, rng: np.random.Generator) -> np.ndarray:
@@ -66,7 +69,7 @@ def rock_mesh(n_triangles: int, center, radius: float, rng: np.random.Generator,
         for sign in (1.0, -1.0):
             cols = [None, None, None]
             cols[axis] = sign * one
-            o1, o2 = [a for a in range(3) if a != axis]
+            o1, o2 = (axis + 1) % 3, (axis + 2) % 3  # e_o1 x e_o2 = e_axis
             # keep the winding outward: swap the in-plane axes on the negative faces
             cols[o1], cols[o2] = (U, W) if sign > 0 else (W, U)
             P = np.stack([c.ravel() for c in cols], 1)

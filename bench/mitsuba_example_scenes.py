@@ -130,7 +130,8 @@ def bsdf(m, base: Path, where: str) -> dict:
         raise Unsupported(f"{where}.opacity: not mapped here")
     if getattr(m, "normal_map", None) is not None:
         b = {"type": "normalmap", "normalmap": _bitmap(m.normal_map, base, f"{where}.normal_map", data=True), "bsdf": b}
-    if t in ("diffuse",) and getattr(m, "two_sided", False):
+    # conductor: clfarm's reflects on both sides unless two_sided is false; Mitsuba's is one-sided
+    if t in ("diffuse", "conductor") and getattr(m, "two_sided", False):
         b = {"type": "twosided", "bsdf": b}
     return b
 

@@ -53,11 +53,14 @@ def _bsdf(m, where: str) -> dict:
             "specular_reflectance": {"type": "rgb", "value": list(m.tint)},
         }
     elif t == "mirror":
-        b = {"type": "conductor", "material": "none"}
+        b = {"type": "conductor", "material": "none", "specular_reflectance": {"type": "rgb", "value": list(m.reflectance)}}
     elif t == "dielectric":
         b = {"type": "dielectric", "int_ior": float(m.ior), "ext_ior": 1.0}
     else:
         raise Unsupported(f"{where}.type: {t!r} has no Mitsuba counterpart here")
+    # clfarm's conductor and mirror reflect on both sides unless two_sided is false; Mitsuba's
+    # conductor is one-sided (its back face black): unwrapped, a mesh seen from behind (most of the
+    # bench terrain) was black in Mitsuba's image and gold in ours
     if getattr(m, "two_sided", False):
         b = {"type": "twosided", "bsdf": b}
     return b

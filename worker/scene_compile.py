@@ -258,10 +258,10 @@ def material_record(m, coat: RoughCoat | None = None) -> np.ndarray:
         rec["p0"] = m.exponent
         rec["c0"], rec["c1"], rec["c2"] = m.kd, m.ks, m.ambient
     elif isinstance(m, Mirror):
-        rec["flags"] = MAT_FLAG_TWO_SIDED
+        rec["flags"] = MAT_FLAG_TWO_SIDED if m.two_sided else 0
         rec["c0"] = m.reflectance
     elif isinstance(m, Conductor):
-        rec["flags"] = MAT_FLAG_TWO_SIDED
+        rec["flags"] = MAT_FLAG_TWO_SIDED if m.two_sided else 0
         rec["c0"] = m.eta
         rec["c1"] = m.k
         rec["c2"] = m.tint

@@ -271,7 +271,7 @@ __kernel void photon_gather(
         float3 ns = front ? s.ns : -s.ns;
         float eta_rel = 1.0f;
         if (m.type == MAT_DIELECTRIC) eta_rel = front ? m.p0 : 1.0f / m.p0;
-        else if (!front && !(m.flags & MAT_FLAG_TWO_SIDED) && !material_is_delta(&m)) break;
+        else if (!front && !(m.flags & MAT_FLAG_TWO_SIDED)) break;  // a one-sided back face (a mirror's too) is black
         if (dot(ns, wo) <= 0.0f) ns = ng;
         float3 tt, tb;
         onb_from_normal(ns, &tt, &tb);

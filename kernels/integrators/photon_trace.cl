@@ -51,7 +51,8 @@ __kernel void photon_trace(
             Material m = material_load(sd.materials, s.material);
             material_apply_texture(&sd, &m, &s, 0.0f, ray.d);   // photons: the finest level
             int front = dot(s.ng, wo) > 0.0f;
-            if (!front && !(m.flags & MAT_FLAG_TWO_SIDED) && (m.type == MAT_DIFFUSE || m.type == MAT_BLINN_PHONG)) break;
+            // a one-sided material's back face absorbs (every two-sided-by-nature type has the flag)
+            if (!front && !(m.flags & MAT_FLAG_TWO_SIDED)) break;
             if (!material_is_delta(&m) && (depth > 0 || store_direct)) {
                 int slot = i * max_depth + stored;
                 // The normal of the side the photon arrived on: the gather matches it.

@@ -236,11 +236,12 @@ def _conductor(obj: Obj, ctx: Context) -> dict:
     tint = _tint(obj, "specular_reflectance", ctx)
     index = _fresnel(obj, ctx)
     if index is None:
-        return {"type": "mirror", "reflectance": tint}  # Mitsuba's conductor without a material: a perfect mirror
+        # Mitsuba's conductor without a material: a perfect mirror; one-sided, as all Mitsuba's conductors
+        return {"type": "mirror", "reflectance": tint, "two_sided": False}
     if "material" in index:
         eta, k = conductor_preset(index["material"])
         index = {"eta": list(eta), "k": list(k)}
-    return {"type": "conductor", **index, "tint": tint}
+    return {"type": "conductor", **index, "tint": tint, "two_sided": False}
 
 
 def _roughness(obj: Obj, ctx: Context) -> dict | None:
@@ -391,8 +392,6 @@ def _two_sided(obj: Obj, ctx: Context) -> dict:
         m["two_sided"] = True
     elif m["type"] in WRAPPABLE:
         m = {"type": "two_sided", "bsdf": m}
-    elif m["type"] in ("conductor", "mirror"):
-        ctx.warn(obj, f"around a smooth {m['type']}: clfarm's {m['type']} is rendered as it is (no two-sided wrapper for it)")
     return m
 
 

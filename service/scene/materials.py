@@ -198,9 +198,15 @@ class Phong(SurfaceMaps):
         return self
 
 
+# clfarm's smooth metals have always reflected on both sides; Mitsuba's conductor is one-sided
+# (its back face is black unless wrapped in twosided), which the importer keeps with false.
+SMOOTH_METAL_SIDES = "reflect on both sides (the default); false: the back face is black, as Mitsuba's conductor without twosided"
+
+
 class Mirror(SurfaceMaps):
     type: Literal["mirror"] = Field(default="mirror", description="`mirror`: ideal specular reflection")
     reflectance: Albedo = Field(default=(1.0, 1.0, 1.0), description="linear-RGB factor on the reflected light")
+    two_sided: bool = Field(default=True, description=SMOOTH_METAL_SIDES)
 
 
 class Conductor(SurfaceMaps):
@@ -209,6 +215,7 @@ class Conductor(SurfaceMaps):
     eta: RGB = Field(default=(0.143119, 0.374957, 1.44248), description="real part of the complex index of refraction, per RGB channel")
     k: RGB = Field(default=(3.98316, 2.38572, 1.60322), description="imaginary part (absorption) of the complex index, per RGB channel")
     tint: Albedo = Field(default=(1.0, 1.0, 1.0), description="linear-RGB factor on the Fresnel reflectance")
+    two_sided: bool = Field(default=True, description=SMOOTH_METAL_SIDES)
 
     @model_validator(mode="after")
     def _positive_eta(self) -> Conductor:
