@@ -16,15 +16,14 @@ import pytest
 
 import kernels
 from worker.device import default_device
-from worker.photon_map import PHOTON_DTYPE, build_grid, search_offsets
+from worker.photon_map import EMPTY, PHOTON_DTYPE, build_grid, cell_key, search_offsets
 
 KERNEL = """
 #include "integrators/photon_gather.cl"
 
 __kernel void estimate_k(__global const float4* q_pos, __global const float4* q_n,
                          __global const float* pos, int stride, __global const float4* dir_power,
-                         __global const int4* table, __global const int* starts,
-                         __global const char4* offsets, int n_offsets, uint mask, float4 grid,
+                         __global const int4* table, __global const char4* offsets, int n_offsets, uint mask, float4 grid,
                          float r_max, int k, __global float4* out) {
     int i = get_global_id(0);
     Material m;
@@ -33,7 +32,7 @@ __kernel void estimate_k(__global const float4* q_pos, __global const float4* q_
     float3 n = q_n[i].xyz, tt, tb;
     onb_from_normal(n, &tt, &tb);
     float3 L = photon_estimate(&m, q_pos[i].xyz, (float3)(0.0f, 0.0f, 1.0f), tt, tb, n, n, pos, stride, dir_power,
-                               table, starts, offsets, n_offsets, mask, grid, r_max, k);
+                               table, offsets, n_offsets, mask, grid, r_max, k);
     out[i] = (float4)(L, 0.0f);
 }
 """
@@ -124,7 +123,7 @@ def gather(estimate_kernel, ph, q, qn, r_max, k, split):
     out_buf = cl.Buffer(device.ctx, mf.WRITE_ONLY, out.nbytes)
     kernel(
         device.queue, (len(q),), None, buf(four(q)), buf(four(qn)), buf(grid.pos), np.int32(grid.pos.shape[1]),
-        buf(grid.dir_power), buf(grid.table), buf(grid.starts), buf(grid.offsets), np.int32(len(grid.offsets)),
+        buf(grid.dir_power), buf(grid.table), buf(grid.offsets), np.int32(len(grid.offsets)),
         np.uint32(grid.mask), grid.grid_arg, np.float32(r_max), np.int32(k), out_buf,
     )  # fmt: skip
     cl.enqueue_copy(device.queue, out, out_buf)
@@ -187,8 +186,11 @@ def test_every_photon_is_found_in_its_cell():
     grid = build_grid(ph, 0.03)
     assert sorted(map(tuple, grid.positions.round(6))) == sorted(map(tuple, ph["pos"].astype(np.float32).round(6)))
     cells = np.floor((grid.positions - grid.origin) * np.float32(grid.inv_cell)).astype(np.int32)
-    used = grid.table[grid.table[:, 3] >= 0]
+    used = grid.table[grid.table[:, 0] != EMPTY]
     assert len(used) == len(grid.starts) - 1 <= (grid.mask + 1) // 2
-    for key_x, key_y, key_z, c in used:
-        members = cells[grid.starts[c] : grid.starts[c + 1]]
-        assert len(members) > 0 and np.all(members == [key_x, key_y, key_z])
+    keys = cell_key(cells)
+    for slot in used:
+        start, end = slot[2], slot[3]
+        assert end > start and np.all(keys[start:end] == slot[:2].view(np.uint64)[0])
+    covered = np.sort(np.concatenate([np.arange(s, e) for s, e in used[:, 2:]]))
+    np.testing.assert_array_equal(covered, np.arange(grid.count))

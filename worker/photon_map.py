@@ -70,7 +70,8 @@ def cell_split(pos: np.ndarray, r_max: float, k: int) -> float:
     return 2.0 if occupancy >= k else 1.0 if occupancy >= k / 8 else 0.5
 
 
-EMPTY = -1  # the cell index of an unused table slot
+EMPTY = -1  # both key words of an unused table slot (no cell's key: coordinates are below 2^21)
+KEY_BITS = 21  # bits per axis of a cell's packed key (photon_cell_key in photon_gather.cl)
 MAX_REACH = 8  # cells per r_max at most (PHOTON_MAX_REACH in photon_gather.cl: its per-axis tables)
 
 
@@ -79,6 +80,13 @@ def cell_hash(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray, mask: int) -> np.n
     u = lambda a: np.asarray(a).astype(np.int32).view(np.uint32)
     h = (u(ix) * np.uint32(73856093)) ^ (u(iy) * np.uint32(19349663)) ^ (u(iz) * np.uint32(83492791))
     return h & np.uint32(mask)
+
+
+def cell_key(cells: np.ndarray) -> np.ndarray:
+    """(n,) uint64: a cell's coordinates (each in [0, 2^KEY_BITS)) packed x | y << 21 | z << 42,
+    the key a table slot holds (one 64-bit compare finds the cell)."""
+    c = cells.astype(np.uint64)
+    return c[:, 0] | (c[:, 1] << np.uint64(KEY_BITS)) | (c[:, 2] << np.uint64(2 * KEY_BITS))
 
 
 @cache
@@ -106,8 +114,8 @@ LANES = 8
 class PhotonGrid:
     pos: np.ndarray  # (4, n + LANES) float32 planes, sorted by cell: x, y, z, normal (octahedral bits)
     dir_power: np.ndarray  # (n, 2, 4) float32: direction the photon came from, power (one cache line apart at most)
-    table: np.ndarray  # (slots, 4) int32: cell coordinates, cell index (EMPTY: unused slot)
-    starts: np.ndarray  # (cells + 1,) int32: photons of cell c are [starts[c], starts[c + 1])
+    table: np.ndarray  # (slots, 4) int32: cell key (2 words, `cell_key`; EMPTY: unused slot), first photon, end
+    starts: np.ndarray  # (cells + 1,) int32: photons of the c-th cell (in order) are [starts[c], starts[c + 1])
     offsets: np.ndarray  # (visits, 4) int8: search_offsets(ceil(split))
     mask: int  # slots - 1
     origin: np.ndarray  # (3,) float32
@@ -139,22 +147,27 @@ def _cell_order(idx: np.ndarray) -> np.ndarray:
     return np.lexsort((idx[:, 0], idx[:, 1], idx[:, 2]))
 
 
-def _hash_table(cells: np.ndarray) -> tuple[np.ndarray, int]:
-    """Open addressing with linear probing, at most half full: (table, mask)."""
+def _hash_table(cells: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, int]:
+    """Open addressing with linear probing, at most half full: (table, mask). A slot is
+    (key low word, key high word, first photon, end): a probe's one load has the range."""
     n = len(cells)
     slots = 1 << max(4, int(np.ceil(np.log2(max(2 * n, 1)))))
     mask = slots - 1
     table = np.full((slots, 4), EMPTY, np.int32)
+    entries = np.empty((n, 4), np.int32)
+    entries[:, :2] = cell_key(cells).view(np.int32).reshape(n, 2)
+    entries[:, 2], entries[:, 3] = starts[:-1], starts[1:]
+    used = np.zeros(slots, bool)
     pending = np.arange(n)
     slot = cell_hash(cells[:, 0], cells[:, 1], cells[:, 2], mask).astype(np.int64)
     while len(pending):
-        free = table[slot, 3] == EMPTY
+        free = ~used[slot]
         # of the pending cells that found a free slot, the first per slot takes it
         cand = np.flatnonzero(free)
         _, first = np.unique(slot[cand], return_index=True)
         won = cand[first]
-        table[slot[won], :3] = cells[pending[won]]
-        table[slot[won], 3] = pending[won]
+        table[slot[won]] = entries[pending[won]]
+        used[slot[won]] = True
         lost = np.ones(len(pending), bool)
         lost[won] = False
         pending, slot = pending[lost], (slot[lost] + 1) & mask
@@ -172,6 +185,9 @@ def build_grid(photons: np.ndarray, r_max: float, split: float | None = None, k:
         split = CELL_SPLIT if CELL_SPLIT is not None else cell_split(pos, r_max, k)
     if not 0 < split <= MAX_REACH:
         raise ValueError(f"split: cells per r_max must be in (0, {MAX_REACH}], not {split}")
+    # Coarser cells where a coordinate would not fit its key (exact still: only slower).
+    span = float(np.ptp(pos, axis=0).max()) if n else 0.0
+    split = min(split, (2**KEY_BITS - 4 * MAX_REACH) * r_max / span) if span > 0 else split
     cell = r_max / split
     origin = (pos.min(axis=0) - cell).astype(np.float32) if n else np.zeros(3, np.float32)
     # The same float32 arithmetic as the kernel's cell of a query point.
@@ -185,7 +201,7 @@ def build_grid(photons: np.ndarray, r_max: float, split: float | None = None, k:
     first = np.flatnonzero(new)
     cells = sidx[first].astype(np.int32)
     starts = np.append(first, n).astype(np.int32)
-    table, mask = _hash_table(cells)
+    table, mask = _hash_table(cells, starts)
 
     def four(a: np.ndarray) -> np.ndarray:
         out = np.zeros((n, 4), np.float32)

@@ -38,18 +38,30 @@
 #endif
 
 // The table slot a cell probes first (cell_hash on the host). photon_estimate forms it
-// from per-axis terms, the same products and xors.
+// from per-axis terms, the same products and xors (the slot of a cell outside the key's
+// range does not matter: its key matches no slot).
 inline uint photon_cell_hash(int x, int y, int z, uint mask) {
     return (((uint)x * 73856093u) ^ ((uint)y * 19349663u) ^ ((uint)z * 83492791u)) & mask;
 }
 
-// The photon range [start, end) of cell c, whose slot photon_cell_hash is h (empty when
-// the cell holds no photon).
-inline int2 photon_cell_range(__global const int4* table, __global const int* starts, uint mask, int3 c, uint h) {
+// A cell's key in the table: its coordinates packed x | y << 21 | z << 42 (cell_key on the
+// host), formed per axis. A coordinate outside [0, 2^21) belongs to no cell: its term is
+// PHOTON_NO_CELL (bit 63, which no stored key has), so the lookup finds nothing.
+#define PHOTON_KEY_BITS 21
+#define PHOTON_NO_CELL 0x8000000000000000UL
+#define PHOTON_EMPTY_SLOT 0xFFFFFFFFFFFFFFFFUL   // an unused slot (EMPTY in both key words)
+inline ulong photon_key_term(int c, int axis) {
+    return (c >= 0 && c < (1 << PHOTON_KEY_BITS)) ? (ulong)c << (PHOTON_KEY_BITS * axis) : PHOTON_NO_CELL;
+}
+
+// The photon range [start, end) of the cell of key `key`, whose first slot is h (empty when
+// the cell holds no photon). A slot is (key low word, key high word, start, end): one load.
+inline int2 photon_cell_range(__global const int4* table, uint mask, ulong key, uint h) {
     for (;;) {   // the table is at most half full: an empty slot ends every probe sequence
         int4 e = table[h];
-        if (e.w < 0) return (int2)(0, 0);
-        if (e.x == c.x && e.y == c.y && e.z == c.z) return (int2)(starts[e.w], starts[e.w + 1]);
+        ulong k = as_ulong(e.xy);
+        if (k == key) return e.zw;
+        if (k == PHOTON_EMPTY_SLOT) return (int2)(0, 0);
         h = (h + 1u) & mask;
     }
 }
@@ -112,7 +124,7 @@ inline void photon_heap_sift_down(ulong* keys, int n, int i, ulong key) {
 // stays in the buffer).
 inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 tt, float3 tb, float3 ns, float3 ng,
                               __global const float* pos, int stride, __global const float4* dir_power,
-                              __global const int4* table, __global const int* starts, __global const char4* offsets,
+                              __global const int4* table, __global const char4* offsets,
                               int n_offsets, uint mask, float4 grid, float r_max, int k_max) {
     float3 g = (p - grid.xyz) * grid.w;
     float3 cf = floor(g);
@@ -138,14 +150,14 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
     int reach = 0;
     while ((2 * reach + 1) * (2 * reach + 1) * (2 * reach + 1) < n_offsets) ++reach;
     float3 gap2[2 * PHOTON_MAX_REACH + 1];
-    int3 cell[2 * PHOTON_MAX_REACH + 1];
+    ulong3 key[2 * PHOTON_MAX_REACH + 1];
     uint3 hash[2 * PHOTON_MAX_REACH + 1];
     for (int t = -reach; t <= reach; ++t) {
         float3 d = convert_float3((int3)(t) * side);
         float3 gap = d != 0.0f ? (d > 0.0f ? d - f : f - d - 1.0f) : (float3)(0.0f);   // in cell edges
         gap2[t + reach] = gap * gap * edge2;
         int3 c = c0 + (int3)(t) * side;
-        cell[t + reach] = c;
+        key[t + reach] = (ulong3)(photon_key_term(c.x, 0), photon_key_term(c.y, 1), photon_key_term(c.z, 2));
         hash[t + reach] = as_uint3(c) * (uint3)(73856093u, 19349663u, 83492791u);
     }
     for (int o = 0; o < n_offsets; ++o) {
@@ -154,7 +166,7 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
         int ix = off.x + reach, iy = off.y + reach, iz = off.z + reach;
         if (gap2[ix].x + gap2[iy].y + gap2[iz].z >= bound) continue;   // the cell's box is beyond the radius
         uint h = (hash[ix].x ^ hash[iy].y ^ hash[iz].z) & mask;
-        int2 range = photon_cell_range(table, starts, mask, (int3)(cell[ix].x, cell[iy].y, cell[iz].z), h);
+        int2 range = photon_cell_range(table, mask, key[ix].x | key[iy].y | key[iz].z, h);
         for (int j0 = range.x; j0 < range.y; j0 += PHOTON_LANES) {
             PHOTON_LANE_VEC dx = PHOTON_VLOAD(px + j0) - p.x;
             PHOTON_LANE_VEC dy = PHOTON_VLOAD(py + j0) - p.y;
@@ -222,7 +234,6 @@ __kernel void photon_gather(
     __global const float* restrict ph_pos, int ph_stride,
     __global const float4* restrict ph_dir_power,
     __global const int4* restrict ph_table,
-    __global const int* restrict ph_starts,
     __global const char4* restrict ph_offsets,
     int ph_n_offsets, uint ph_mask, float4 ph_grid, float r_max, int k_max,
     SAMPLE_PARAMS)
@@ -288,7 +299,7 @@ __kernel void photon_gather(
                 L += beta * f * ls.Le / ls.pdf;
 #ifndef PHOTON_GATHER_NO_ESTIMATE
             L += beta * photon_estimate(&m, s.p, wo_l, tt, tb, ns, ng, ph_pos, ph_stride, ph_dir_power, ph_table,
-                                        ph_starts, ph_offsets, ph_n_offsets, ph_mask, ph_grid, r_max, k_max);
+                                        ph_offsets, ph_n_offsets, ph_mask, ph_grid, r_max, k_max);
 #endif
             break;
         }

@@ -163,7 +163,7 @@ class PhotonGatherer:
 
         self.grids[pass_index] = (
             grid,
-            [buf(grid.pos), buf(grid.dir_power), buf(grid.table), buf(grid.starts), buf(grid.offsets)],
+            [buf(grid.pos), buf(grid.dir_power), buf(grid.table), buf(grid.offsets)],
         )
 
     def use_pass(self, pass_index: int) -> None:
