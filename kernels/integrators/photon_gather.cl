@@ -118,6 +118,47 @@ inline void photon_heap_sift_down(ulong* keys, int n, int i, ulong key) {
     keys[i] = key;
 }
 
+// The kept photons (candidates): every photon that passed the tests while its distance
+// bin was at most the k-th's, until the k-th's bin is known; then that bin alone is
+// ranked. A histogram of squared distances over [0, r_max^2) in PHOTON_BINS equal bins
+// (equal areas on a surface: about equally full) tells which bin holds the k-th nearest
+// once k are kept, and the search radius is that bin's far edge: no heap is kept, a photon
+// is taken with a few branch-free stores. A bin too crowded to fit (photons at one
+// distance) hands the k nearest to the heap (photon_heap_of_nearest), which finishes the
+// query as before.
+#define PHOTON_BINS 64
+#define PHOTON_CANDIDATES 128
+
+// The histogram bin of squared distance d2 (scale = PHOTON_BINS / r_max^2): the vector and
+// the scalar forms are the same float operations, so a photon's bin is always the same.
+inline int photon_bin(float d2, float scale) {
+    float b = d2 * scale;
+    return (int)(b < (float)(PHOTON_BINS - 1) ? b : (float)(PHOTON_BINS - 1));
+}
+inline PHOTON_LANE_IVEC photon_lane_bin(PHOTON_LANE_VEC d2, float scale) {
+    PHOTON_LANE_VEC b = d2 * scale;   // (a NaN or beyond r_max lane lands in the last bin)
+    return convert_int8(b < (float)(PHOTON_BINS - 1) ? b : (PHOTON_LANE_VEC)(PHOTON_BINS - 1));
+}
+
+// The search radius^2 while the k-th nearest is in bin kbin: beyond the bin's far edge,
+// with a margin for rounding (a photon culled by it is surely in a later bin).
+inline float photon_bin_bound(int kbin, float scale, float r2max) {
+    float b = (float)(kbin + 1) * 1.0001f / scale;
+    return b < r2max ? b : r2max;
+}
+
+// cand[0, k) becomes a max-heap of the k nearest of cand[0, m) (m >= k), with the sentinel
+// 0 at cand[k].
+inline void photon_heap_of_nearest(ulong* cand, int m, int k) {
+    ulong next = cand[k];
+    cand[k] = 0;
+    for (int h = k / 2 - 1; h >= 0; --h) photon_heap_sift_down(cand, k, h, cand[h]);
+    for (int q = k; q < m; ++q) {
+        ulong key = q == k ? next : cand[q];
+        if (key < cand[0]) photon_heap_sift_down(cand, k, 0, key);
+    }
+}
+
 // Photon estimate of reflected radiance at p toward wo_l (local frame tt, tb, ns).
 // pos: the position planes x, y, z and the normal bits, `stride` floats apart (each
 // padded with PHOTON_LANES entries past the last photon, so a vector load at any photon
@@ -132,10 +173,17 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
     float3 f = g - cf;                                  // position in the cell, [0, 1]
     float edge = 1.0f / grid.w, edge2 = edge * edge;
     float r2max = r_max * r_max;
-    ulong keys[PHOTON_MAX_NEAREST + 1];   // + the sentinel of photon_heap_sift_down
+    float scale = (float)PHOTON_BINS / r2max;
+    ulong cand[PHOTON_CANDIDATES + 1];   // + the sentinel of photon_heap_sift_down (heap mode)
+    int hist[PHOTON_BINS];
+    for (int b = 0; b < PHOTON_BINS; ++b) hist[b] = 0;
     float lane_d2[PHOTON_LANES] __attribute__((aligned(32)));
-    int n = 0;
-    float bound = r2max;   // search radius^2: r_max, then the k-th nearest kept
+    int lane_b[PHOTON_LANES] __attribute__((aligned(32)));
+    int n = 0;                       // candidates kept (heap mode: the heap's size)
+    int kbin = PHOTON_BINS - 1;      // the k-th nearest's bin once k are kept (cum >= k)
+    int cum = 0;                     // candidates in bins up to kbin
+    int heap = 0;                    // cand[0, k) is a max-heap of the k nearest
+    float bound = r2max;             // search radius^2
     __global const float* px = pos;
     __global const float* py = pos + stride;
     __global const float* pz = pos + 2 * stride;
@@ -146,7 +194,7 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
     int3 side = f >= 0.5f ? (int3)(-1) : (int3)(1);
     // Per axis and offset t in [-reach, reach] (mirrored: the cell c0 + t side), what a cell
     // visit needs: the squared distance from p to the cell's slab (world units), the cell
-    // coordinate and its term of the hash. A visit adds three of each.
+    // key's and the hash's terms. A visit adds three of each.
     int reach = 0;
     while ((2 * reach + 1) * (2 * reach + 1) * (2 * reach + 1) < n_offsets) ++reach;
     float3 gap2[2 * PHOTON_MAX_REACH + 1];
@@ -176,48 +224,110 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
             if (photon_lane_bits(ok) == 0) continue;
             // Only photons on a surface like this one count: not those of a wall meeting
             // it at a corner (colour would bleed), nor of the other side of a thin wall.
-            int bits = photon_lane_bits(ok & photon_normals_match(PHOTON_VLOAD_U(pn + j0), ng));
-            if (bits == 0) continue;
+            ok &= photon_normals_match(PHOTON_VLOAD_U(pn + j0), ng);
             *(PHOTON_LANE_VEC*)lane_d2 = d2;
-            while (bits) {   // the photons in the lanes set, in order, as a scalar scan takes them
+            if (!heap) {
+                PHOTON_LANE_IVEC bin = photon_lane_bin(d2, scale);
+                int bits = photon_lane_bits(ok & (bin <= kbin));
+                if (bits == 0) continue;
+                if (n > PHOTON_CANDIDATES - PHOTON_LANES) {
+                    // Full: drop the candidates of bins beyond the k-th's.
+                    int w = 0;
+                    for (int q = 0; q < n; ++q) {
+                        ulong c = cand[q];
+                        cand[w] = c;
+                        w += photon_bin(photon_key_d2(c), scale) <= kbin;
+                    }
+                    n = w;
+                    if (n > PHOTON_CANDIDATES - PHOTON_LANES) {   // one crowded bin: the heap takes over
+                        photon_heap_of_nearest(cand, n, k_max);
+                        n = k_max;
+                        heap = 1;
+                        bound = photon_key_d2(cand[0]);
+                    }
+                }
+                if (!heap) {
+                    *(PHOTON_LANE_IVEC*)lane_b = bin;
+                    for (int i = 0; i < PHOTON_LANES; ++i) {   // every lane stored, the kept ones counted
+                        int a = (bits >> i) & 1;
+                        cand[n] = photon_key(lane_d2[i], j0 + i);
+                        n += a;
+                        hist[lane_b[i]] += a;
+                    }
+                    cum += popcount(bits);
+                    if (cum - hist[kbin] >= k_max) {
+                        // The bins below kbin hold k: find the k-th's bin again from the first.
+                        int below = 0, b = 0;
+                        while (below + hist[b] < k_max) below += hist[b++];
+                        kbin = b;
+                        cum = below + hist[b];
+                        bound = photon_bin_bound(kbin, scale, r2max);
+                    }
+                    continue;
+                }
+            }
+            int bits = photon_lane_bits(ok);
+            while (bits) {   // heap mode: the photons in the lanes set, in order
                 int i = __builtin_ctz(bits);
                 bits &= bits - 1;
                 float d2i = lane_d2[i];
                 if (d2i >= bound) continue;   // the radius fell since the vector test
-                if (n < k_max) {
-                    // Filling: kept unordered, made a heap once full (cheaper than k pushes
-                    // that each climb to the root, as nearest-first photons would).
-                    keys[n] = photon_key(d2i, j0 + i);
-                    if (++n == k_max) {
-                        keys[n] = 0;
-                        for (int h = k_max / 2 - 1; h >= 0; --h) photon_heap_sift_down(keys, n, h, keys[h]);
-                        bound = photon_key_d2(keys[0]);
-                    }
-                } else {
-                    photon_heap_sift_down(keys, n, 0, photon_key(d2i, j0 + i));   // replaces the farthest
-                    bound = photon_key_d2(keys[0]);
-                }
+                photon_heap_sift_down(cand, k_max, 0, photon_key(d2i, j0 + i));   // replaces the farthest
+                bound = photon_key_d2(cand[0]);
             }
         }
     }
     if (n == 0) return (float3)(0.0f);
-    // With n = k photons the radius is set by the k-th, which lies on the boundary:
-    // sum/(pi r^2) would overestimate by k/(k-1) (the k-NN density bias), so that
-    // photon (the heap's root) is left out of the sum. Fewer than k photons: the radius is r_max.
-    int full = (n == k_max && k_max > 1);
-    float r2 = full ? photon_key_d2(keys[0]) : r2max;
+    // With k photons the radius is set by the k-th, which lies on the boundary: sum/(pi r^2)
+    // would overestimate by k/(k-1) (the k-NN density bias), so that photon is left out of
+    // the sum. Fewer than k photons: all of them, and the radius is r_max.
+    float r2 = r2max;
+    int first = 0;   // the photons summed: cand[first, n)
+    if (heap) {
+        first = k_max > 1;   // the root is the k-th
+        r2 = k_max > 1 ? photon_key_d2(cand[0]) : r2max;
+    } else if (cum >= k_max) {
+        // The k-th nearest is the (k - below)-th of bin kbin: the candidates of earlier bins
+        // come first, those of bin kbin are ranked (keys are distinct: they hold the index).
+        ulong tied[PHOTON_CANDIDATES];
+        int w = 0, t = 0;
+        for (int q = 0; q < n; ++q) {
+            ulong c = cand[q];
+            int b = photon_bin(photon_key_d2(c), scale);
+            cand[w] = c;
+            w += b < kbin;
+            tied[t] = c;
+            t += b == kbin;
+        }
+        int rank_k = k_max - 1 - w;
+        ulong kth = 0;
+        for (int a = 0; a < t; ++a) {
+            ulong c = tied[a];
+            int rank = 0;
+            for (int q = 0; q < t; ++q) rank += tied[q] < c;
+            cand[w] = c;
+            w += rank < rank_k;
+            kth = rank == rank_k ? c : kth;
+        }
+        if (k_max > 1) {
+            r2 = photon_key_d2(kth);
+        } else {
+            cand[w++] = kth;
+        }
+        n = w;
+    }
     float3 sum = (float3)(0.0f);
     if (PHOTON_DIFFUSE_SUM && m->type == MAT_DIFFUSE) {
         // f_r is the constant albedo / pi (wherever wo and wi are above the surface): the
         // sum of the powers arriving from above, times f_r once.
-        for (int q = full; q < n; ++q) {
-            int j = (int)(uint)keys[q];
+        for (int q = first; q < n; ++q) {
+            int j = (int)(uint)cand[q];
             if (dot(dir_power[2 * j].xyz, ns) > 1e-4f) sum += dir_power[2 * j + 1].xyz;
         }
         sum *= wo_l.z > 0.0f ? m->c0 * INV_PI_F : (float3)(0.0f);
     } else {
-        for (int q = full; q < n; ++q) {
-            int j = (int)(uint)keys[q];
+        for (int q = first; q < n; ++q) {
+            int j = (int)(uint)cand[q];
             float3 wi_l = to_local(dir_power[2 * j].xyz, tt, tb, ns);
             if (wi_l.z <= 1e-4f) continue;
             sum += bsdf_eval(m, wo_l, wi_l) / wi_l.z * dir_power[2 * j + 1].xyz;   // f_r (eval includes cos)
