@@ -248,13 +248,14 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
                 }
                 if (!heap) {
                     *(PHOTON_LANE_IVEC*)lane_b = bin;
+#pragma unroll
                     for (int i = 0; i < PHOTON_LANES; ++i) {   // every lane stored, the kept ones counted
                         int a = (bits >> i) & 1;
                         cand[n] = photon_key(lane_d2[i], j0 + i);
                         n += a;
                         hist[lane_b[i]] += a;
                     }
-                    cum += popcount(bits);
+                    cum += __builtin_popcount(bits);
                     if (cum - hist[kbin] >= k_max) {
                         // The bins below kbin hold k: find the k-th's bin again from the first.
                         int below = 0, b = 0;
