@@ -16,14 +16,14 @@ import pytest
 
 import kernels
 from worker.device import default_device
-from worker.photon_map import EMPTY, PHOTON_DTYPE, build_grid, cell_key, search_offsets
+from worker.photon_map import EMPTY, PHOTON_DTYPE, build_grid, cell_key
 
 KERNEL = """
 #include "integrators/photon_gather.cl"
 
 __kernel void estimate_k(__global const float4* q_pos, __global const float4* q_n,
                          __global const float* pos, int stride, __global const float4* dir_power,
-                         __global const int4* table, __global const char4* offsets, int n_offsets, uint mask, float4 grid,
+                         __global const int4* table, int reach, uint mask, float4 grid,
                          float r_max, int k, __global float4* out) {
     int i = get_global_id(0);
     Material m;
@@ -32,7 +32,7 @@ __kernel void estimate_k(__global const float4* q_pos, __global const float4* q_
     float3 n = q_n[i].xyz, tt, tb;
     onb_from_normal(n, &tt, &tb);
     float3 L = photon_estimate(&m, q_pos[i].xyz, (float3)(0.0f, 0.0f, 1.0f), tt, tb, n, n, pos, stride, dir_power,
-                               table, offsets, n_offsets, mask, grid, r_max, k);
+                               table, reach, mask, grid, r_max, k);
     out[i] = (float4)(L, 0.0f);
 }
 """
@@ -123,7 +123,7 @@ def gather(estimate_kernel, ph, q, qn, r_max, k, split):
     out_buf = cl.Buffer(device.ctx, mf.WRITE_ONLY, out.nbytes)
     kernel(
         device.queue, (len(q),), None, buf(four(q)), buf(four(qn)), buf(grid.pos), np.int32(grid.pos.shape[1]),
-        buf(grid.dir_power), buf(grid.table), buf(grid.offsets), np.int32(len(grid.offsets)),
+        buf(grid.dir_power), buf(grid.table), np.int32(grid.reach),
         np.uint32(grid.mask), grid.grid_arg, np.float32(r_max), np.int32(k), out_buf,
     )  # fmt: skip
     cl.enqueue_copy(device.queue, out, out_buf)
@@ -143,7 +143,7 @@ def corner_case():
     for i in range(20, 40):  # on the corner line: photons of both walls within reach
         q[i, 2 if on_floor[i] else 1] = 0.0
     qn = np.where(on_floor[:, None], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0])
-    return ph, q, qn, {(r_max, k): brute_force(ph, q, qn, r_max, k) for r_max, k in ((0.05, 16), (0.02, 50))}
+    return ph, q, qn, {(r_max, k): brute_force(ph, q, qn, r_max, k) for r_max, k in ((0.05, 16), (0.02, 50), (0.03, 1), (0.04, 64))}
 
 
 @pytest.mark.parametrize("split", [0.5, 1.0, 2.0, 3.0])
@@ -152,6 +152,37 @@ def test_gather_finds_the_brute_force_nearest_photons(estimate_kernel, corner_ca
     for (r_max, k), want in reference.items():
         got = gather(estimate_kernel, ph, q, qn, r_max, k, split)
         assert want.max() > 0
+        np.testing.assert_allclose(got, want, rtol=2e-4, atol=1e-6 * want.max())
+
+
+def floor_photons(pos: np.ndarray, power: np.ndarray) -> np.ndarray:
+    ph = np.zeros(len(pos), PHOTON_DTYPE)
+    ph["pos"] = pos
+    ph["normal"] = encode_unit_vector(np.array([[0.0, 1.0, 0.0]]))[0]
+    ph["dir"] = [0.0, 1.0, 0.0]
+    ph["power"] = power
+    return ph
+
+
+def test_photons_at_one_distance_hand_the_search_to_the_heap(estimate_kernel):
+    """The kernel ranks only the distance bin holding the k-th nearest; where that bin holds
+    more candidates than it keeps (a crowd of 300 photons at one point, 0.01 from the
+    query), the k nearest go to a heap, which the photons nearer than the crowd (in cells
+    visited later) then replace. The crowd's photons are alike, so which of them a tie
+    takes cannot change the sum."""
+    rng = np.random.default_rng(7)
+    queries = np.stack([0.3 + 0.4 * rng.random(12), np.zeros(12), 0.3 + 0.4 * rng.random(12)], axis=1)
+    parts = [corner_photons(rng, 3_000)]
+    for q in queries:
+        parts.append(floor_photons(np.tile(q + [0.01, 0.0, 0.0], (300, 1)), [1e-3, 2e-3, 3e-3]))
+        a, r = rng.random(40) * 2 * np.pi, 0.0099 * np.sqrt(rng.random(40))
+        near = q + np.stack([r * np.cos(a), 0 * a, r * np.sin(a)], axis=1)
+        parts.append(floor_photons(near, rng.random((40, 3)) * 1e-3))
+    ph = np.concatenate(parts)
+    qn = np.tile([0.0, 1.0, 0.0], (len(queries), 1))
+    for k in (16, 64):
+        want = brute_force(ph, queries, qn, 0.05, k)
+        got = gather(estimate_kernel, ph, queries, qn, 0.05, k, 2.0)
         np.testing.assert_allclose(got, want, rtol=2e-4, atol=1e-6 * want.max())
 
 
@@ -169,15 +200,6 @@ def test_a_cell_split_beyond_the_kernels_tables_is_refused():
     ph = corner_photons(np.random.default_rng(2), 100)
     with pytest.raises(ValueError, match="split"):
         build_grid(ph, 0.05, split=9.0)
-
-
-def test_search_offsets_cover_the_sphere_nearest_first():
-    for reach in (1, 2, 3):
-        off = search_offsets(reach).astype(int)
-        assert len(off) == (2 * reach + 1) ** 3 == len({tuple(o) for o in off[:, :3]})
-        bound = (np.maximum(np.abs(off[:, :3]) - 1, 0) ** 2).sum(axis=1)
-        np.testing.assert_array_equal(off[:, 3], bound)
-        assert np.all(np.diff(bound) >= 0), "the query stops at the first cell beyond its radius"
 
 
 def test_every_photon_is_found_in_its_cell():

@@ -26,7 +26,6 @@ in `service.protocol.photons`; this module uses it.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cache
 
 import numpy as np
 
@@ -43,7 +42,6 @@ __all__ = [
     "photons_from_bytes",
     "photons_to_bytes",
     "radius_for_pass",
-    "search_offsets",
 ]
 
 # Cells per r_max along an axis, or None: chosen per map by `cell_split`. Finer cells
@@ -89,22 +87,6 @@ def cell_key(cells: np.ndarray) -> np.ndarray:
     return c[:, 0] | (c[:, 1] << np.uint64(KEY_BITS)) | (c[:, 2] << np.uint64(2 * KEY_BITS))
 
 
-@cache
-def search_offsets(reach: int) -> np.ndarray:
-    """The cell offsets a query visits, as (dx, dy, dz, lower bound) int8 rows, nearest first:
-    every cell within ``reach`` = ceil(cells per r_max) of the centre one on each axis.
-
-    The lower bound is sum(max(|d| - 1, 0)^2): a point anywhere in the centre cell is at
-    least sqrt(bound) cell edges from the offset cell, so once bound * edge^2 reaches the
-    current search radius^2, no later cell can hold a closer photon and the query stops.
-    """
-    r = np.arange(-reach, reach + 1)
-    d = np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
-    bound = (np.maximum(np.abs(d) - 1, 0) ** 2).sum(axis=1)
-    order = np.lexsort(((d**2).sum(axis=1), bound))  # by bound, then by distance of the centres
-    return np.concatenate([d[order], bound[order, None]], axis=1).astype(np.int8)
-
-
 # Photons the gather tests at once (PHOTON_LANES in photon_gather.cl): each position plane
 # is padded by as many entries past the last photon, so a vector load stays in the buffer.
 LANES = 8
@@ -116,7 +98,7 @@ class PhotonGrid:
     dir_power: np.ndarray  # (n, 2, 4) float32: direction the photon came from, power (one cache line apart at most)
     table: np.ndarray  # (slots, 4) int32: cell key (2 words, `cell_key`; EMPTY: unused slot), first photon, end
     starts: np.ndarray  # (cells + 1,) int32: photons of the c-th cell (in order) are [starts[c], starts[c + 1])
-    offsets: np.ndarray  # (visits, 4) int8: search_offsets(ceil(split))
+    reach: int  # cells visited on each side of the query's along each axis: ceil(split)
     mask: int  # slots - 1
     origin: np.ndarray  # (3,) float32
     inv_cell: float
@@ -216,7 +198,7 @@ def build_grid(photons: np.ndarray, r_max: float, split: float | None = None, k:
         dir_power=np.stack([four(photons["dir"]), four(photons["power"])], axis=1),
         table=table,
         starts=starts,
-        offsets=search_offsets(int(np.ceil(split))),
+        reach=int(np.ceil(split)),
         mask=mask,
         origin=origin,
         inv_cell=float(inv_cell),

@@ -165,8 +165,8 @@ inline void photon_heap_of_nearest(ulong* cand, int m, int k) {
 // stays in the buffer).
 inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 tt, float3 tb, float3 ns, float3 ng,
                               __global const float* pos, int stride, __global const float4* dir_power,
-                              __global const int4* table, __global const char4* offsets,
-                              int n_offsets, uint mask, float4 grid, float r_max, int k_max) {
+                              __global const int4* table, int reach, uint mask, float4 grid, float r_max,
+                              int k_max) {
     float3 g = (p - grid.xyz) * grid.w;
     float3 cf = floor(g);
     int3 c0 = convert_int3(cf);
@@ -189,30 +189,34 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
     __global const float* pz = pos + 2 * stride;
     __global const uint* pn = (__global const uint*)(pos + 3 * stride);
     const PHOTON_LANE_IVEC lane = (PHOTON_LANE_IVEC)(0, 1, 2, 3, 4, 5, 6, 7);
-    // Mirror the visiting order per axis so that of two cells equally far in the table the
-    // one on p's side comes first: the k nearest fill sooner, the search radius falls sooner.
-    int3 side = f >= 0.5f ? (int3)(-1) : (int3)(1);
-    // Per axis and offset t in [-reach, reach] (mirrored: the cell c0 + t side), what a cell
-    // visit needs: the squared distance from p to the cell's slab (world units), the cell
-    // key's and the hash's terms. A visit adds three of each.
-    int reach = 0;
-    while ((2 * reach + 1) * (2 * reach + 1) * (2 * reach + 1) < n_offsets) ++reach;
+    // Per axis, the cells at offsets 0, 1 and -1, 2 and -2, ... from p's, the side nearer p
+    // first (the squared distance from p to their slab grows along the list), and what a cell
+    // visit needs: that distance (world units), the cell key's and the hash's terms. The
+    // query visits the cells z-slab by slab, row by row, cell by cell, each list in its order,
+    // and stops a list at its first entry beyond the search radius (all later ones are too).
     float3 gap2[2 * PHOTON_MAX_REACH + 1];
     ulong3 key[2 * PHOTON_MAX_REACH + 1];
     uint3 hash[2 * PHOTON_MAX_REACH + 1];
-    for (int t = -reach; t <= reach; ++t) {
-        float3 d = convert_float3((int3)(t) * side);
-        float3 gap = d != 0.0f ? (d > 0.0f ? d - f : f - d - 1.0f) : (float3)(0.0f);   // in cell edges
-        gap2[t + reach] = gap * gap * edge2;
-        int3 c = c0 + (int3)(t) * side;
-        key[t + reach] = (ulong3)(photon_key_term(c.x, 0), photon_key_term(c.y, 1), photon_key_term(c.z, 2));
-        hash[t + reach] = as_uint3(c) * (uint3)(73856093u, 19349663u, 83492791u);
+    int nu = 2 * reach + 1;
+    int3 near = f >= 0.5f ? (int3)(1) : (int3)(-1);   // per axis, the neighbour on p's side
+    for (int u = 0; u < nu; ++u) {
+        // u = 0, 1, 2, 3, 4: offsets 0, near, far, 2 near, 2 far (the slab distance grows with u)
+        int3 d = (int3)((u + 1) / 2) * ((u & 1) ? near : -near);
+        float3 df = convert_float3(d);
+        float3 gap = df > 0.0f ? df - f : (df < 0.0f ? f - df - 1.0f : (float3)(0.0f));   // in cell edges
+        gap2[u] = gap * gap * edge2;
+        int3 c = c0 + d;
+        key[u] = (ulong3)(photon_key_term(c.x, 0), photon_key_term(c.y, 1), photon_key_term(c.z, 2));
+        hash[u] = as_uint3(c) * (uint3)(73856093u, 19349663u, 83492791u);
     }
-    for (int o = 0; o < n_offsets; ++o) {
-        char4 off = offsets[o];
-        if ((float)off.w * edge2 >= bound) break;   // this cell and all later ones are too far
-        int ix = off.x + reach, iy = off.y + reach, iz = off.z + reach;
-        if (gap2[ix].x + gap2[iy].y + gap2[iz].z >= bound) continue;   // the cell's box is beyond the radius
+    for (int iz = 0; iz < nu; ++iz) {
+    float gz = gap2[iz].z;
+    if (gz >= bound) break;   // this slab of cells and all later ones are beyond the radius
+    for (int iy = 0; iy < nu; ++iy) {
+    float gzy = gz + gap2[iy].y;
+    if (gzy >= bound) break;   // this row and the later ones
+    for (int ix = 0; ix < nu; ++ix) {
+        if (gzy + gap2[ix].x >= bound) break;   // the cell's box, and the later ones', are beyond the radius
         uint h = (hash[ix].x ^ hash[iy].y ^ hash[iz].z) & mask;
         int2 range = photon_cell_range(table, mask, key[ix].x | key[iy].y | key[iz].z, h);
         for (int j0 = range.x; j0 < range.y; j0 += PHOTON_LANES) {
@@ -277,6 +281,8 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
                 bound = photon_key_d2(cand[0]);
             }
         }
+    }
+    }
     }
     if (n == 0) return (float3)(0.0f);
     // With k photons the radius is set by the k-th, which lies on the boundary: sum/(pi r^2)
@@ -345,8 +351,7 @@ __kernel void photon_gather(
     __global const float* restrict ph_pos, int ph_stride,
     __global const float4* restrict ph_dir_power,
     __global const int4* restrict ph_table,
-    __global const char4* restrict ph_offsets,
-    int ph_n_offsets, uint ph_mask, float4 ph_grid, float r_max, int k_max,
+    int ph_reach, uint ph_mask, float4 ph_grid, float r_max, int k_max,
     SAMPLE_PARAMS)
 {
     // Work-items run pixel-major (consecutive items: the samples of one pixel), so that a
@@ -410,7 +415,7 @@ __kernel void photon_gather(
                 L += beta * f * ls.Le / ls.pdf;
 #ifndef PHOTON_GATHER_NO_ESTIMATE
             L += beta * photon_estimate(&m, s.p, wo_l, tt, tb, ns, ng, ph_pos, ph_stride, ph_dir_power, ph_table,
-                                        ph_offsets, ph_n_offsets, ph_mask, ph_grid, r_max, k_max);
+                                        ph_reach, ph_mask, ph_grid, r_max, k_max);
 #endif
             break;
         }

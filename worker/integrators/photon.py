@@ -163,7 +163,7 @@ class PhotonGatherer:
 
         self.grids[pass_index] = (
             grid,
-            [buf(grid.pos), buf(grid.dir_power), buf(grid.table), buf(grid.offsets)],
+            [buf(grid.pos), buf(grid.dir_power), buf(grid.table)],
         )
 
     def use_pass(self, pass_index: int) -> None:
@@ -190,7 +190,7 @@ class PhotonGatherer:
             self.grid_buffers[0],
             i32(self.grid.pos.shape[1]),
             *self.grid_buffers[1:],
-            i32(len(self.grid.offsets)),
+            i32(self.grid.reach),
             np.uint32(self.grid.mask),
             self.grid.grid_arg,
             np.float32(self.grid.r_max),
