@@ -5,16 +5,17 @@ pass are sorted into a uniform grid of cells of edge ``r_max / split`` (split ch
 per map from its density, `cell_split`; docs/photon-mapping.md); the photons
 of one cell are contiguous on the device (sorted by cell, rows of cells next to each
 other; positions as planes of x, y, z and normal bits, which the gather tests 8 at a
-time), and a compact open-addressing hash table maps a cell's integer coordinates to
-its photon range. Only non-empty cells are in the table, and a lookup compares the
-cell's coordinates, so a cell is never confused with another that shares its hash.
+time), and a compact open-addressing hash table maps a cell's packed coordinates
+(`cell_key`) to its photon range, both in one slot. Only non-empty cells are in the
+table, and a lookup compares the whole key, so a cell is never confused with another
+that shares its hash.
 
-The gather visits the ``(2 ceil(split) + 1)^3`` cells that can hold a photon within
-``r_max`` in a fixed order, nearest first (`search_offsets`), tests a cell's photons 8
-at a time (`LANES`), and skips a cell whose box is farther than the current k-th
-nearest photon: once it holds k photons, it only opens the few cells around the
-k-nearest radius, not the whole sphere of radius ``r_max`` (which, with a dense map,
-holds many times k photons). The photons it finds
+The gather visits the ``(2 reach + 1)^3`` cells (reach = ceil(split)) that can hold a
+photon within ``r_max``, slab by slab and row by row, nearest side first, tests a cell's
+photons 8 at a time (`LANES`), and skips a cell whose box is beyond the search radius,
+which falls to the k-th nearest's distance bin once k photons are kept: it only opens
+the few cells around the k-nearest radius, not the whole sphere of radius ``r_max``
+(which, with a dense map, holds many times k photons). The photons it finds
 are exactly the k nearest within ``r_max`` of the brute-force search, whatever the
 cell size.
 

@@ -11,15 +11,15 @@
 //                  (r = distance of the n-th nearest, which is then left out of the
 //                  sum to remove the k-NN bias; or r_max when fewer are found).
 // Photons live in a grid of cells of edge r_max / split (worker/photon_map.py): the
-// photons of a cell are contiguous, and an open-addressing table maps a cell's integer
-// coordinates to its range. The query visits the (2 split + 1)^3 cells that can hold a
-// photon within r_max, nearest first (the host's offsets table), and skips every cell
-// whose box lies beyond the current search radius: r_max until k photons are kept, then
-// the k-th nearest's distance. A cell's photons are tested 8 at a time (distance and
-// normal, on vectors over the position planes); the k nearest are kept unordered until k
-// are found, then in a max-heap of 64-bit keys (distance bits, photon index), so a closer
-// photon replaces the farthest in log k steps. Skipping is exact: the photons kept are
-// the k nearest within r_max of a brute-force search (docs/photon-mapping.md).
+// photons of a cell are contiguous, and an open-addressing table maps a cell's packed
+// coordinates to its range. The query visits the (2 reach + 1)^3 cells that can hold a
+// photon within r_max, slab by slab, row by row, nearest side first, and stops a slab,
+// row or cell list at its first entry beyond the current search radius. A cell's photons
+// are tested 8 at a time (distance and normal, on vectors over the position planes); the
+// ones that pass are kept with branch-free stores under a histogram of their squared
+// distances, and the search radius is the far edge of the bin holding the k-th nearest;
+// at the end that bin alone is ranked. Skipping is exact: the photons summed are the k
+// nearest within r_max of a brute-force search (docs/photon-mapping.md).
 // PHOTON_GATHER_NO_ESTIMATE (bench/photon.py --breakdown only) leaves the estimate out:
 // what the camera path and direct light of a gather sample cost.
 #include "scene/scene_data.cl"
@@ -98,7 +98,7 @@ inline PHOTON_LANE_IVEC photon_normals_match(PHOTON_LANE_UVEC e, float3 ng) {
     return (c > 0.0f) & (c * c >= 0.81f * (vx * vx + vy * vy + vz * vz));
 }
 
-// The heap's entries: a photon's squared distance (non-negative floats order as their
+// A kept photon (candidate or heap entry): its squared distance (non-negative floats order as their
 // bits) above its index, so that one 64-bit compare orders them and one move carries both.
 inline ulong photon_key(float d2, int id) { return ((ulong)as_uint(d2) << 32) | (uint)id; }
 inline float photon_key_d2(ulong key) { return as_float((uint)(key >> 32)); }
