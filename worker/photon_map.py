@@ -54,10 +54,10 @@ CELL_SPLIT: float | None = None
 def cell_split(pos: np.ndarray, r_max: float, k: int) -> float:
     """Cells per r_max for a map: 2 where a cell of edge r_max holds k photons or more on
     average (the k nearest are much closer than r_max), 1 down to k/8, else 1/2 (cells of
-    2 r_max: a query opens about 7). Measured with bench/photon.py (k = 50, the 8-lane
-    search): the Cornell box with 1M photons emitted (112 per cell) 3.5x a path sample with
-    2 (3.9x with 1.5 and 3, per query in a microbenchmark); with 200k (22 per cell) 2.4x
-    with 1, 3.1x with 1.5, 3.8x with 2; the caustic example (2 per cell) 1.9x with 1/2.
+    2 r_max: a query opens about 7). Measured with bench/photon.py (k = 50, the histogram
+    search): the Cornell box with 1M photons emitted (112 per cell) 2.8x a path sample with
+    2 (2.9x with 1.5, 4.3x with 3); with 200k (22 per cell) 2.0x with 1, 2.4x with 1.5,
+    2.85x with 2; the caustic example (2 per cell) 1.6x with 1/2.
     The occupancy is estimated on at most 65536 of the photons (it can only come out high:
     a subsample leaves cells out)."""
     n = len(pos)
