@@ -186,6 +186,25 @@ def test_photons_at_one_distance_hand_the_search_to_the_heap(estimate_kernel):
         np.testing.assert_allclose(got, want, rtol=2e-4, atol=1e-6 * want.max())
 
 
+def test_a_map_too_wide_for_the_cell_keys_gets_coarser_cells(estimate_kernel):
+    """A cell's key packs 21 bits per axis: one photon 10^5 away from the others would
+    need 10^7 cells of r_max / 2, so the grid takes coarser cells, and the search stays
+    exact (also for a query whose neighbour cells lie outside the key's range)."""
+    rng = np.random.default_rng(3)
+    outlier = corner_photons(rng, 1)
+    outlier["pos"] = [1e5, 0.0, 0.5]
+    ph = np.concatenate([corner_photons(rng, 5_000), outlier])
+    grid = build_grid(ph, 0.02, split=2.0)
+    assert grid.split < 0.5 and grid.reach == 1
+    cells = np.floor((grid.positions - grid.origin) * np.float32(grid.inv_cell))
+    assert cells.max() < 2**21
+    q = np.array([[0.1, 0.0, 0.5], [0.02, 0.0, 0.3], [0.5, 0.3, 0.0], [-grid.r_max / grid.split * 1.5, 0.0, 0.5]])
+    qn = np.array([[0.0, 1.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
+    want = brute_force(ph, q, qn, 0.02, 16)
+    assert want[:3].min() > 0
+    np.testing.assert_allclose(gather(estimate_kernel, ph, q, qn, 0.02, 16, 2.0), want, rtol=2e-4, atol=1e-6 * want.max())
+
+
 def test_the_generic_bsdf_sum_equals_the_diffuse_one(corner_case):
     """Diffuse surfaces sum the photons' powers once times albedo / pi; every other material
     evaluates its BSDF per photon. Built to take the latter on a diffuse surface, the kernel
