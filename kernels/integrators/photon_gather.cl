@@ -210,79 +210,79 @@ inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 t
         hash[u] = as_uint3(c) * (uint3)(73856093u, 19349663u, 83492791u);
     }
     for (int iz = 0; iz < nu; ++iz) {
-    float gz = gap2[iz].z;
-    if (gz >= bound) break;   // this slab of cells and all later ones are beyond the radius
-    for (int iy = 0; iy < nu; ++iy) {
-    float gzy = gz + gap2[iy].y;
-    if (gzy >= bound) break;   // this row and the later ones
-    for (int ix = 0; ix < nu; ++ix) {
-        if (gzy + gap2[ix].x >= bound) break;   // the cell's box, and the later ones', are beyond the radius
-        uint h = (hash[ix].x ^ hash[iy].y ^ hash[iz].z) & mask;
-        int2 range = photon_cell_range(table, mask, key[ix].x | key[iy].y | key[iz].z, h);
-        for (int j0 = range.x; j0 < range.y; j0 += PHOTON_LANES) {
-            PHOTON_LANE_VEC dx = PHOTON_VLOAD(px + j0) - p.x;
-            PHOTON_LANE_VEC dy = PHOTON_VLOAD(py + j0) - p.y;
-            PHOTON_LANE_VEC dz = PHOTON_VLOAD(pz + j0) - p.z;
-            PHOTON_LANE_VEC d2 = dx * dx + dy * dy + dz * dz;
-            PHOTON_LANE_IVEC ok = (d2 < bound) & (lane < range.y - j0);
-            if (photon_lane_bits(ok) == 0) continue;
-            // Only photons on a surface like this one count: not those of a wall meeting
-            // it at a corner (colour would bleed), nor of the other side of a thin wall.
-            ok &= photon_normals_match(PHOTON_VLOAD_U(pn + j0), ng);
-            *(PHOTON_LANE_VEC*)lane_d2 = d2;
-            if (!heap) {
-                PHOTON_LANE_IVEC bin = photon_lane_bin(d2, scale);
-                int bits = photon_lane_bits(ok & (bin <= kbin));
-                if (bits == 0) continue;
-                if (n > PHOTON_CANDIDATES - PHOTON_LANES) {
-                    // Full: drop the candidates of bins beyond the k-th's.
-                    int w = 0;
-                    for (int q = 0; q < n; ++q) {
-                        ulong c = cand[q];
-                        cand[w] = c;
-                        w += photon_bin(photon_key_d2(c), scale) <= kbin;
+        float gz = gap2[iz].z;
+        if (gz >= bound) break;   // this slab of cells and all later ones are beyond the radius
+        for (int iy = 0; iy < nu; ++iy) {
+            float gzy = gz + gap2[iy].y;
+            if (gzy >= bound) break;   // this row and the later ones
+            for (int ix = 0; ix < nu; ++ix) {
+                if (gzy + gap2[ix].x >= bound) break;   // the cell's box, and the later ones', are beyond the radius
+                uint h = (hash[ix].x ^ hash[iy].y ^ hash[iz].z) & mask;
+                int2 range = photon_cell_range(table, mask, key[ix].x | key[iy].y | key[iz].z, h);
+                for (int j0 = range.x; j0 < range.y; j0 += PHOTON_LANES) {
+                    PHOTON_LANE_VEC dx = PHOTON_VLOAD(px + j0) - p.x;
+                    PHOTON_LANE_VEC dy = PHOTON_VLOAD(py + j0) - p.y;
+                    PHOTON_LANE_VEC dz = PHOTON_VLOAD(pz + j0) - p.z;
+                    PHOTON_LANE_VEC d2 = dx * dx + dy * dy + dz * dz;
+                    PHOTON_LANE_IVEC ok = (d2 < bound) & (lane < range.y - j0);
+                    if (photon_lane_bits(ok) == 0) continue;
+                    // Only photons on a surface like this one count: not those of a wall meeting
+                    // it at a corner (colour would bleed), nor of the other side of a thin wall.
+                    ok &= photon_normals_match(PHOTON_VLOAD_U(pn + j0), ng);
+                    *(PHOTON_LANE_VEC*)lane_d2 = d2;
+                    if (!heap) {
+                        PHOTON_LANE_IVEC bin = photon_lane_bin(d2, scale);
+                        int bits = photon_lane_bits(ok & (bin <= kbin));
+                        if (bits == 0) continue;
+                        if (n > PHOTON_CANDIDATES - PHOTON_LANES) {
+                            // Full: drop the candidates of bins beyond the k-th's.
+                            int w = 0;
+                            for (int q = 0; q < n; ++q) {
+                                ulong c = cand[q];
+                                cand[w] = c;
+                                w += photon_bin(photon_key_d2(c), scale) <= kbin;
+                            }
+                            n = w;
+                            if (n > PHOTON_CANDIDATES - PHOTON_LANES) {   // one crowded bin: the heap takes over
+                                photon_heap_of_nearest(cand, n, k_max);
+                                n = k_max;
+                                heap = 1;
+                                bound = photon_key_d2(cand[0]);
+                            }
+                        }
+                        if (!heap) {
+                            *(PHOTON_LANE_IVEC*)lane_b = bin;
+        #pragma unroll
+                            for (int i = 0; i < PHOTON_LANES; ++i) {   // every lane stored, the kept ones counted
+                                int a = (bits >> i) & 1;
+                                cand[n] = photon_key(lane_d2[i], j0 + i);
+                                n += a;
+                                hist[lane_b[i]] += a;
+                            }
+                            cum += __builtin_popcount(bits);
+                            if (cum - hist[kbin] >= k_max) {
+                                // The bins below kbin hold k: find the k-th's bin again from the first.
+                                int below = 0, b = 0;
+                                while (below + hist[b] < k_max) below += hist[b++];
+                                kbin = b;
+                                cum = below + hist[b];
+                                bound = photon_bin_bound(kbin, scale, r2max);
+                            }
+                            continue;
+                        }
                     }
-                    n = w;
-                    if (n > PHOTON_CANDIDATES - PHOTON_LANES) {   // one crowded bin: the heap takes over
-                        photon_heap_of_nearest(cand, n, k_max);
-                        n = k_max;
-                        heap = 1;
+                    int bits = photon_lane_bits(ok);
+                    while (bits) {   // heap mode: the photons in the lanes set, in order
+                        int i = __builtin_ctz(bits);
+                        bits &= bits - 1;
+                        float d2i = lane_d2[i];
+                        if (d2i >= bound) continue;   // the radius fell since the vector test
+                        photon_heap_sift_down(cand, k_max, 0, photon_key(d2i, j0 + i));   // replaces the farthest
                         bound = photon_key_d2(cand[0]);
                     }
                 }
-                if (!heap) {
-                    *(PHOTON_LANE_IVEC*)lane_b = bin;
-#pragma unroll
-                    for (int i = 0; i < PHOTON_LANES; ++i) {   // every lane stored, the kept ones counted
-                        int a = (bits >> i) & 1;
-                        cand[n] = photon_key(lane_d2[i], j0 + i);
-                        n += a;
-                        hist[lane_b[i]] += a;
-                    }
-                    cum += __builtin_popcount(bits);
-                    if (cum - hist[kbin] >= k_max) {
-                        // The bins below kbin hold k: find the k-th's bin again from the first.
-                        int below = 0, b = 0;
-                        while (below + hist[b] < k_max) below += hist[b++];
-                        kbin = b;
-                        cum = below + hist[b];
-                        bound = photon_bin_bound(kbin, scale, r2max);
-                    }
-                    continue;
-                }
-            }
-            int bits = photon_lane_bits(ok);
-            while (bits) {   // heap mode: the photons in the lanes set, in order
-                int i = __builtin_ctz(bits);
-                bits &= bits - 1;
-                float d2i = lane_d2[i];
-                if (d2i >= bound) continue;   // the radius fell since the vector test
-                photon_heap_sift_down(cand, k_max, 0, photon_key(d2i, j0 + i));   // replaces the farthest
-                bound = photon_key_d2(cand[0]);
             }
         }
-    }
-    }
     }
     if (n == 0) return (float3)(0.0f);
     // With k photons the radius is set by the k-th, which lies on the boundary: sum/(pi r^2)
