@@ -5,16 +5,17 @@ pass are sorted into a uniform grid of cells of edge ``r_max / split`` (split ch
 per map from its density, `cell_split`; docs/photon-mapping.md); the photons
 of one cell are contiguous on the device (sorted by cell, rows of cells next to each
 other; positions as planes of x, y, z and normal bits, which the gather tests 8 at a
-time), and a compact open-addressing hash table maps a cell's integer coordinates to
-its photon range. Only non-empty cells are in the table, and a lookup compares the
-cell's coordinates, so a cell is never confused with another that shares its hash.
+time), and a compact open-addressing hash table maps a cell's packed coordinates
+(`cell_key`) to its photon range, both in one slot. Only non-empty cells are in the
+table, and a lookup compares the whole key, so a cell is never confused with another
+that shares its hash.
 
-The gather visits the ``(2 ceil(split) + 1)^3`` cells that can hold a photon within
-``r_max`` in a fixed order, nearest first (`search_offsets`), tests a cell's photons 8
-at a time (`LANES`), and skips a cell whose box is farther than the current k-th
-nearest photon: once it holds k photons, it only opens the few cells around the
-k-nearest radius, not the whole sphere of radius ``r_max`` (which, with a dense map,
-holds many times k photons). The photons it finds
+The gather visits the ``(2 reach + 1)^3`` cells (reach = ceil(split)) that can hold a
+photon within ``r_max``, slab by slab and row by row, nearest side first, tests a cell's
+photons 8 at a time (`LANES`), and skips a cell whose box is beyond the search radius,
+which falls to the k-th nearest's distance bin once k photons are kept: it only opens
+the few cells around the k-nearest radius, not the whole sphere of radius ``r_max``
+(which, with a dense map, holds many times k photons). The photons it finds
 are exactly the k nearest within ``r_max`` of the brute-force search, whatever the
 cell size.
 
@@ -26,7 +27,6 @@ in `service.protocol.photons`; this module uses it.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cache
 
 import numpy as np
 
@@ -43,7 +43,6 @@ __all__ = [
     "photons_from_bytes",
     "photons_to_bytes",
     "radius_for_pass",
-    "search_offsets",
 ]
 
 # Cells per r_max along an axis, or None: chosen per map by `cell_split`. Finer cells
@@ -55,10 +54,10 @@ CELL_SPLIT: float | None = None
 def cell_split(pos: np.ndarray, r_max: float, k: int) -> float:
     """Cells per r_max for a map: 2 where a cell of edge r_max holds k photons or more on
     average (the k nearest are much closer than r_max), 1 down to k/8, else 1/2 (cells of
-    2 r_max: a query opens about 7). Measured with bench/photon.py (k = 50, the 8-lane
-    search): the Cornell box with 1M photons emitted (112 per cell) 3.5x a path sample with
-    2 (3.9x with 1.5 and 3, per query in a microbenchmark); with 200k (22 per cell) 2.4x
-    with 1, 3.1x with 1.5, 3.8x with 2; the caustic example (2 per cell) 1.9x with 1/2.
+    2 r_max: a query opens about 7). Measured with bench/photon.py (k = 50, the histogram
+    search): the Cornell box with 1M photons emitted (112 per cell) 2.8x a path sample with
+    2 (2.9x with 1.5, 4.3x with 3); with 200k (22 per cell) 2.0x with 1, 2.4x with 1.5,
+    2.85x with 2; the caustic example (2 per cell) 1.6x with 1/2.
     The occupancy is estimated on at most 65536 of the photons (it can only come out high:
     a subsample leaves cells out)."""
     n = len(pos)
@@ -70,7 +69,8 @@ def cell_split(pos: np.ndarray, r_max: float, k: int) -> float:
     return 2.0 if occupancy >= k else 1.0 if occupancy >= k / 8 else 0.5
 
 
-EMPTY = -1  # the cell index of an unused table slot
+EMPTY = -1  # both key words of an unused table slot (no cell's key: coordinates are below 2^21)
+KEY_BITS = 21  # bits per axis of a cell's packed key (photon_cell_key in photon_gather.cl)
 MAX_REACH = 8  # cells per r_max at most (PHOTON_MAX_REACH in photon_gather.cl: its per-axis tables)
 
 
@@ -81,20 +81,11 @@ def cell_hash(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray, mask: int) -> np.n
     return h & np.uint32(mask)
 
 
-@cache
-def search_offsets(reach: int) -> np.ndarray:
-    """The cell offsets a query visits, as (dx, dy, dz, lower bound) int8 rows, nearest first:
-    every cell within ``reach`` = ceil(cells per r_max) of the centre one on each axis.
-
-    The lower bound is sum(max(|d| - 1, 0)^2): a point anywhere in the centre cell is at
-    least sqrt(bound) cell edges from the offset cell, so once bound * edge^2 reaches the
-    current search radius^2, no later cell can hold a closer photon and the query stops.
-    """
-    r = np.arange(-reach, reach + 1)
-    d = np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
-    bound = (np.maximum(np.abs(d) - 1, 0) ** 2).sum(axis=1)
-    order = np.lexsort(((d**2).sum(axis=1), bound))  # by bound, then by distance of the centres
-    return np.concatenate([d[order], bound[order, None]], axis=1).astype(np.int8)
+def cell_key(cells: np.ndarray) -> np.ndarray:
+    """(n,) uint64: a cell's coordinates (each in [0, 2^KEY_BITS)) packed x | y << 21 | z << 42,
+    the key a table slot holds (one 64-bit compare finds the cell)."""
+    c = cells.astype(np.uint64)
+    return c[:, 0] | (c[:, 1] << np.uint64(KEY_BITS)) | (c[:, 2] << np.uint64(2 * KEY_BITS))
 
 
 # Photons the gather tests at once (PHOTON_LANES in photon_gather.cl): each position plane
@@ -106,9 +97,9 @@ LANES = 8
 class PhotonGrid:
     pos: np.ndarray  # (4, n + LANES) float32 planes, sorted by cell: x, y, z, normal (octahedral bits)
     dir_power: np.ndarray  # (n, 2, 4) float32: direction the photon came from, power (one cache line apart at most)
-    table: np.ndarray  # (slots, 4) int32: cell coordinates, cell index (EMPTY: unused slot)
-    starts: np.ndarray  # (cells + 1,) int32: photons of cell c are [starts[c], starts[c + 1])
-    offsets: np.ndarray  # (visits, 4) int8: search_offsets(ceil(split))
+    table: np.ndarray  # (slots, 4) int32: cell key (2 words, `cell_key`; EMPTY: unused slot), first photon, end
+    starts: np.ndarray  # (cells + 1,) int32: photons of the c-th cell (in order) are [starts[c], starts[c + 1])
+    reach: int  # cells visited on each side of the query's along each axis: ceil(split)
     mask: int  # slots - 1
     origin: np.ndarray  # (3,) float32
     inv_cell: float
@@ -139,22 +130,27 @@ def _cell_order(idx: np.ndarray) -> np.ndarray:
     return np.lexsort((idx[:, 0], idx[:, 1], idx[:, 2]))
 
 
-def _hash_table(cells: np.ndarray) -> tuple[np.ndarray, int]:
-    """Open addressing with linear probing, at most half full: (table, mask)."""
+def _hash_table(cells: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, int]:
+    """Open addressing with linear probing, at most half full: (table, mask). A slot is
+    (key low word, key high word, first photon, end): a probe's one load has the range."""
     n = len(cells)
     slots = 1 << max(4, int(np.ceil(np.log2(max(2 * n, 1)))))
     mask = slots - 1
     table = np.full((slots, 4), EMPTY, np.int32)
+    entries = np.empty((n, 4), np.int32)
+    entries[:, :2] = cell_key(cells).view(np.int32).reshape(n, 2)
+    entries[:, 2], entries[:, 3] = starts[:-1], starts[1:]
+    used = np.zeros(slots, bool)
     pending = np.arange(n)
     slot = cell_hash(cells[:, 0], cells[:, 1], cells[:, 2], mask).astype(np.int64)
     while len(pending):
-        free = table[slot, 3] == EMPTY
+        free = ~used[slot]
         # of the pending cells that found a free slot, the first per slot takes it
         cand = np.flatnonzero(free)
         _, first = np.unique(slot[cand], return_index=True)
         won = cand[first]
-        table[slot[won], :3] = cells[pending[won]]
-        table[slot[won], 3] = pending[won]
+        table[slot[won]] = entries[pending[won]]
+        used[slot[won]] = True
         lost = np.ones(len(pending), bool)
         lost[won] = False
         pending, slot = pending[lost], (slot[lost] + 1) & mask
@@ -172,6 +168,9 @@ def build_grid(photons: np.ndarray, r_max: float, split: float | None = None, k:
         split = CELL_SPLIT if CELL_SPLIT is not None else cell_split(pos, r_max, k)
     if not 0 < split <= MAX_REACH:
         raise ValueError(f"split: cells per r_max must be in (0, {MAX_REACH}], not {split}")
+    # Coarser cells where a coordinate would not fit its key (exact still: only slower).
+    span = float(np.ptp(pos, axis=0).max()) if n else 0.0
+    split = min(split, (2**KEY_BITS - 4 * MAX_REACH) * r_max / span) if span > 0 else split
     cell = r_max / split
     origin = (pos.min(axis=0) - cell).astype(np.float32) if n else np.zeros(3, np.float32)
     # The same float32 arithmetic as the kernel's cell of a query point.
@@ -185,7 +184,7 @@ def build_grid(photons: np.ndarray, r_max: float, split: float | None = None, k:
     first = np.flatnonzero(new)
     cells = sidx[first].astype(np.int32)
     starts = np.append(first, n).astype(np.int32)
-    table, mask = _hash_table(cells)
+    table, mask = _hash_table(cells, starts)
 
     def four(a: np.ndarray) -> np.ndarray:
         out = np.zeros((n, 4), np.float32)
@@ -200,7 +199,7 @@ def build_grid(photons: np.ndarray, r_max: float, split: float | None = None, k:
         dir_power=np.stack([four(photons["dir"]), four(photons["power"])], axis=1),
         table=table,
         starts=starts,
-        offsets=search_offsets(int(np.ceil(split))),
+        reach=int(np.ceil(split)),
         mask=mask,
         origin=origin,
         inv_cell=float(inv_cell),

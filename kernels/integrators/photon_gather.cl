@@ -11,15 +11,15 @@
 //                  (r = distance of the n-th nearest, which is then left out of the
 //                  sum to remove the k-NN bias; or r_max when fewer are found).
 // Photons live in a grid of cells of edge r_max / split (worker/photon_map.py): the
-// photons of a cell are contiguous, and an open-addressing table maps a cell's integer
-// coordinates to its range. The query visits the (2 split + 1)^3 cells that can hold a
-// photon within r_max, nearest first (the host's offsets table), and skips every cell
-// whose box lies beyond the current search radius: r_max until k photons are kept, then
-// the k-th nearest's distance. A cell's photons are tested 8 at a time (distance and
-// normal, on vectors over the position planes); the k nearest are kept unordered until k
-// are found, then in a max-heap of 64-bit keys (distance bits, photon index), so a closer
-// photon replaces the farthest in log k steps. Skipping is exact: the photons kept are
-// the k nearest within r_max of a brute-force search (docs/photon-mapping.md).
+// photons of a cell are contiguous, and an open-addressing table maps a cell's packed
+// coordinates to its range. The query visits the (2 reach + 1)^3 cells that can hold a
+// photon within r_max, slab by slab, row by row, nearest side first, and stops a slab,
+// row or cell list at its first entry beyond the current search radius. A cell's photons
+// are tested 8 at a time (distance and normal, on vectors over the position planes); the
+// ones that pass are kept with branch-free stores under a histogram of their squared
+// distances, and the search radius is the far edge of the bin holding the k-th nearest;
+// at the end that bin alone is ranked. Skipping is exact: the photons summed are the k
+// nearest within r_max of a brute-force search (docs/photon-mapping.md).
 // PHOTON_GATHER_NO_ESTIMATE (bench/photon.py --breakdown only) leaves the estimate out:
 // what the camera path and direct light of a gather sample cost.
 #include "scene/scene_data.cl"
@@ -38,18 +38,30 @@
 #endif
 
 // The table slot a cell probes first (cell_hash on the host). photon_estimate forms it
-// from per-axis terms, the same products and xors.
+// from per-axis terms, the same products and xors (the slot of a cell outside the key's
+// range does not matter: its key matches no slot).
 inline uint photon_cell_hash(int x, int y, int z, uint mask) {
     return (((uint)x * 73856093u) ^ ((uint)y * 19349663u) ^ ((uint)z * 83492791u)) & mask;
 }
 
-// The photon range [start, end) of cell c, whose slot photon_cell_hash is h (empty when
-// the cell holds no photon).
-inline int2 photon_cell_range(__global const int4* table, __global const int* starts, uint mask, int3 c, uint h) {
+// A cell's key in the table: its coordinates packed x | y << 21 | z << 42 (cell_key on the
+// host), formed per axis. A coordinate outside [0, 2^21) belongs to no cell: its term is
+// PHOTON_NO_CELL (bit 63, which no stored key has), so the lookup finds nothing.
+#define PHOTON_KEY_BITS 21
+#define PHOTON_NO_CELL 0x8000000000000000UL
+#define PHOTON_EMPTY_SLOT 0xFFFFFFFFFFFFFFFFUL   // an unused slot (EMPTY in both key words)
+inline ulong photon_key_term(int c, int axis) {
+    return (c >= 0 && c < (1 << PHOTON_KEY_BITS)) ? (ulong)c << (PHOTON_KEY_BITS * axis) : PHOTON_NO_CELL;
+}
+
+// The photon range [start, end) of the cell of key `key`, whose first slot is h (empty when
+// the cell holds no photon). A slot is (key low word, key high word, start, end): one load.
+inline int2 photon_cell_range(__global const int4* table, uint mask, ulong key, uint h) {
     for (;;) {   // the table is at most half full: an empty slot ends every probe sequence
         int4 e = table[h];
-        if (e.w < 0) return (int2)(0, 0);
-        if (e.x == c.x && e.y == c.y && e.z == c.z) return (int2)(starts[e.w], starts[e.w + 1]);
+        ulong k = as_ulong(e.xy);
+        if (k == key) return e.zw;
+        if (k == PHOTON_EMPTY_SLOT) return (int2)(0, 0);
         h = (h + 1u) & mask;
     }
 }
@@ -86,7 +98,7 @@ inline PHOTON_LANE_IVEC photon_normals_match(PHOTON_LANE_UVEC e, float3 ng) {
     return (c > 0.0f) & (c * c >= 0.81f * (vx * vx + vy * vy + vz * vz));
 }
 
-// The heap's entries: a photon's squared distance (non-negative floats order as their
+// A kept photon (candidate or heap entry): its squared distance (non-negative floats order as their
 // bits) above its index, so that one 64-bit compare orders them and one move carries both.
 inline ulong photon_key(float d2, int id) { return ((ulong)as_uint(d2) << 32) | (uint)id; }
 inline float photon_key_d2(ulong key) { return as_float((uint)(key >> 32)); }
@@ -106,106 +118,223 @@ inline void photon_heap_sift_down(ulong* keys, int n, int i, ulong key) {
     keys[i] = key;
 }
 
+// The kept photons (candidates): every photon that passed the tests while its distance
+// bin was at most the k-th's, until the k-th's bin is known; then that bin alone is
+// ranked. A histogram of squared distances over [0, r_max^2) in PHOTON_BINS equal bins
+// (equal areas on a surface: about equally full) tells which bin holds the k-th nearest
+// once k are kept, and the search radius is that bin's far edge: no heap is kept, a photon
+// is taken with a few branch-free stores. A bin too crowded to fit (photons at one
+// distance) hands the k nearest to the heap (photon_heap_of_nearest), which finishes the
+// query as before.
+#define PHOTON_BINS 64
+#define PHOTON_CANDIDATES 128
+
+// The histogram bin of squared distance d2 (scale = PHOTON_BINS / r_max^2): the vector and
+// the scalar forms are the same float operations, so a photon's bin is always the same.
+inline int photon_bin(float d2, float scale) {
+    float b = d2 * scale;
+    return (int)(b < (float)(PHOTON_BINS - 1) ? b : (float)(PHOTON_BINS - 1));
+}
+inline PHOTON_LANE_IVEC photon_lane_bin(PHOTON_LANE_VEC d2, float scale) {
+    PHOTON_LANE_VEC b = d2 * scale;   // (a NaN or beyond r_max lane lands in the last bin)
+    return convert_int8(b < (float)(PHOTON_BINS - 1) ? b : (PHOTON_LANE_VEC)(PHOTON_BINS - 1));
+}
+
+// The search radius^2 while the k-th nearest is in bin kbin: beyond the bin's far edge,
+// with a margin for rounding (a photon culled by it is surely in a later bin).
+inline float photon_bin_bound(int kbin, float scale, float r2max) {
+    float b = (float)(kbin + 1) * 1.0001f / scale;
+    return b < r2max ? b : r2max;
+}
+
+// cand[0, k) becomes a max-heap of the k nearest of cand[0, m) (m >= k), with the sentinel
+// 0 at cand[k].
+inline void photon_heap_of_nearest(ulong* cand, int m, int k) {
+    ulong next = cand[k];
+    cand[k] = 0;
+    for (int h = k / 2 - 1; h >= 0; --h) photon_heap_sift_down(cand, k, h, cand[h]);
+    for (int q = k; q < m; ++q) {
+        ulong key = q == k ? next : cand[q];
+        if (key < cand[0]) photon_heap_sift_down(cand, k, 0, key);
+    }
+}
+
 // Photon estimate of reflected radiance at p toward wo_l (local frame tt, tb, ns).
 // pos: the position planes x, y, z and the normal bits, `stride` floats apart (each
 // padded with PHOTON_LANES entries past the last photon, so a vector load at any photon
 // stays in the buffer).
 inline float3 photon_estimate(const Material* m, float3 p, float3 wo_l, float3 tt, float3 tb, float3 ns, float3 ng,
                               __global const float* pos, int stride, __global const float4* dir_power,
-                              __global const int4* table, __global const int* starts, __global const char4* offsets,
-                              int n_offsets, uint mask, float4 grid, float r_max, int k_max) {
+                              __global const int4* table, int reach, uint mask, float4 grid, float r_max,
+                              int k_max) {
     float3 g = (p - grid.xyz) * grid.w;
     float3 cf = floor(g);
     int3 c0 = convert_int3(cf);
     float3 f = g - cf;                                  // position in the cell, [0, 1]
     float edge = 1.0f / grid.w, edge2 = edge * edge;
     float r2max = r_max * r_max;
-    ulong keys[PHOTON_MAX_NEAREST + 1];   // + the sentinel of photon_heap_sift_down
+    float scale = (float)PHOTON_BINS / r2max;
+    ulong cand[PHOTON_CANDIDATES + 1];   // + the sentinel of photon_heap_sift_down (heap mode)
+    int hist[PHOTON_BINS];
+    for (int b = 0; b < PHOTON_BINS; ++b) hist[b] = 0;
     float lane_d2[PHOTON_LANES] __attribute__((aligned(32)));
-    int n = 0;
-    float bound = r2max;   // search radius^2: r_max, then the k-th nearest kept
+    int lane_b[PHOTON_LANES] __attribute__((aligned(32)));
+    int n = 0;                       // candidates kept (heap mode: the heap's size)
+    int kbin = PHOTON_BINS - 1;      // the k-th nearest's bin once k are kept (cum >= k)
+    int cum = 0;                     // candidates in bins up to kbin
+    int heap = 0;                    // cand[0, k) is a max-heap of the k nearest
+    float bound = r2max;             // search radius^2
     __global const float* px = pos;
     __global const float* py = pos + stride;
     __global const float* pz = pos + 2 * stride;
     __global const uint* pn = (__global const uint*)(pos + 3 * stride);
     const PHOTON_LANE_IVEC lane = (PHOTON_LANE_IVEC)(0, 1, 2, 3, 4, 5, 6, 7);
-    // Mirror the visiting order per axis so that of two cells equally far in the table the
-    // one on p's side comes first: the k nearest fill sooner, the search radius falls sooner.
-    int3 side = f >= 0.5f ? (int3)(-1) : (int3)(1);
-    // Per axis and offset t in [-reach, reach] (mirrored: the cell c0 + t side), what a cell
-    // visit needs: the squared distance from p to the cell's slab (world units), the cell
-    // coordinate and its term of the hash. A visit adds three of each.
-    int reach = 0;
-    while ((2 * reach + 1) * (2 * reach + 1) * (2 * reach + 1) < n_offsets) ++reach;
+    // Per axis, the cells at offsets 0, 1 and -1, 2 and -2, ... from p's, the side nearer p
+    // first (the squared distance from p to their slab grows along the list), and what a cell
+    // visit needs: that distance (world units), the cell key's and the hash's terms. The
+    // query visits the cells z-slab by slab, row by row, cell by cell, each list in its order,
+    // and stops a list at its first entry beyond the search radius (all later ones are too).
     float3 gap2[2 * PHOTON_MAX_REACH + 1];
-    int3 cell[2 * PHOTON_MAX_REACH + 1];
+    ulong3 key[2 * PHOTON_MAX_REACH + 1];
     uint3 hash[2 * PHOTON_MAX_REACH + 1];
-    for (int t = -reach; t <= reach; ++t) {
-        float3 d = convert_float3((int3)(t) * side);
-        float3 gap = d != 0.0f ? (d > 0.0f ? d - f : f - d - 1.0f) : (float3)(0.0f);   // in cell edges
-        gap2[t + reach] = gap * gap * edge2;
-        int3 c = c0 + (int3)(t) * side;
-        cell[t + reach] = c;
-        hash[t + reach] = as_uint3(c) * (uint3)(73856093u, 19349663u, 83492791u);
+    int nu = 2 * reach + 1;
+    int3 near = f >= 0.5f ? (int3)(1) : (int3)(-1);   // per axis, the neighbour on p's side
+    for (int u = 0; u < nu; ++u) {
+        // u = 0, 1, 2, 3, 4: offsets 0, near, far, 2 near, 2 far (the slab distance grows with u)
+        int3 d = (int3)((u + 1) / 2) * ((u & 1) ? near : -near);
+        float3 df = convert_float3(d);
+        float3 gap = df > 0.0f ? df - f : (df < 0.0f ? f - df - 1.0f : (float3)(0.0f));   // in cell edges
+        gap2[u] = gap * gap * edge2;
+        int3 c = c0 + d;
+        key[u] = (ulong3)(photon_key_term(c.x, 0), photon_key_term(c.y, 1), photon_key_term(c.z, 2));
+        hash[u] = as_uint3(c) * (uint3)(73856093u, 19349663u, 83492791u);
     }
-    for (int o = 0; o < n_offsets; ++o) {
-        char4 off = offsets[o];
-        if ((float)off.w * edge2 >= bound) break;   // this cell and all later ones are too far
-        int ix = off.x + reach, iy = off.y + reach, iz = off.z + reach;
-        if (gap2[ix].x + gap2[iy].y + gap2[iz].z >= bound) continue;   // the cell's box is beyond the radius
-        uint h = (hash[ix].x ^ hash[iy].y ^ hash[iz].z) & mask;
-        int2 range = photon_cell_range(table, starts, mask, (int3)(cell[ix].x, cell[iy].y, cell[iz].z), h);
-        for (int j0 = range.x; j0 < range.y; j0 += PHOTON_LANES) {
-            PHOTON_LANE_VEC dx = PHOTON_VLOAD(px + j0) - p.x;
-            PHOTON_LANE_VEC dy = PHOTON_VLOAD(py + j0) - p.y;
-            PHOTON_LANE_VEC dz = PHOTON_VLOAD(pz + j0) - p.z;
-            PHOTON_LANE_VEC d2 = dx * dx + dy * dy + dz * dz;
-            PHOTON_LANE_IVEC ok = (d2 < bound) & (lane < range.y - j0);
-            if (photon_lane_bits(ok) == 0) continue;
-            // Only photons on a surface like this one count: not those of a wall meeting
-            // it at a corner (colour would bleed), nor of the other side of a thin wall.
-            int bits = photon_lane_bits(ok & photon_normals_match(PHOTON_VLOAD_U(pn + j0), ng));
-            if (bits == 0) continue;
-            *(PHOTON_LANE_VEC*)lane_d2 = d2;
-            while (bits) {   // the photons in the lanes set, in order, as a scalar scan takes them
-                int i = __builtin_ctz(bits);
-                bits &= bits - 1;
-                float d2i = lane_d2[i];
-                if (d2i >= bound) continue;   // the radius fell since the vector test
-                if (n < k_max) {
-                    // Filling: kept unordered, made a heap once full (cheaper than k pushes
-                    // that each climb to the root, as nearest-first photons would).
-                    keys[n] = photon_key(d2i, j0 + i);
-                    if (++n == k_max) {
-                        keys[n] = 0;
-                        for (int h = k_max / 2 - 1; h >= 0; --h) photon_heap_sift_down(keys, n, h, keys[h]);
-                        bound = photon_key_d2(keys[0]);
+    for (int iz = 0; iz < nu; ++iz) {
+        float gz = gap2[iz].z;
+        if (gz >= bound) break;   // this slab of cells and all later ones are beyond the radius
+        for (int iy = 0; iy < nu; ++iy) {
+            float gzy = gz + gap2[iy].y;
+            if (gzy >= bound) break;   // this row and the later ones
+            for (int ix = 0; ix < nu; ++ix) {
+                if (gzy + gap2[ix].x >= bound) break;   // the cell's box, and the later ones', are beyond the radius
+                uint h = (hash[ix].x ^ hash[iy].y ^ hash[iz].z) & mask;
+                int2 range = photon_cell_range(table, mask, key[ix].x | key[iy].y | key[iz].z, h);
+                for (int j0 = range.x; j0 < range.y; j0 += PHOTON_LANES) {
+                    PHOTON_LANE_VEC dx = PHOTON_VLOAD(px + j0) - p.x;
+                    PHOTON_LANE_VEC dy = PHOTON_VLOAD(py + j0) - p.y;
+                    PHOTON_LANE_VEC dz = PHOTON_VLOAD(pz + j0) - p.z;
+                    PHOTON_LANE_VEC d2 = dx * dx + dy * dy + dz * dz;
+                    PHOTON_LANE_IVEC ok = (d2 < bound) & (lane < range.y - j0);
+                    if (photon_lane_bits(ok) == 0) continue;
+                    // Only photons on a surface like this one count: not those of a wall meeting
+                    // it at a corner (colour would bleed), nor of the other side of a thin wall.
+                    ok &= photon_normals_match(PHOTON_VLOAD_U(pn + j0), ng);
+                    *(PHOTON_LANE_VEC*)lane_d2 = d2;
+                    if (!heap) {
+                        PHOTON_LANE_IVEC bin = photon_lane_bin(d2, scale);
+                        int bits = photon_lane_bits(ok & (bin <= kbin));
+                        if (bits == 0) continue;
+                        if (n > PHOTON_CANDIDATES - PHOTON_LANES) {
+                            // Full: drop the candidates of bins beyond the k-th's.
+                            int w = 0;
+                            for (int q = 0; q < n; ++q) {
+                                ulong c = cand[q];
+                                cand[w] = c;
+                                w += photon_bin(photon_key_d2(c), scale) <= kbin;
+                            }
+                            n = w;
+                            if (n > PHOTON_CANDIDATES - PHOTON_LANES) {   // one crowded bin: the heap takes over
+                                photon_heap_of_nearest(cand, n, k_max);
+                                n = k_max;
+                                heap = 1;
+                                bound = photon_key_d2(cand[0]);
+                            }
+                        }
+                        if (!heap) {
+                            *(PHOTON_LANE_IVEC*)lane_b = bin;
+        #pragma unroll
+                            for (int i = 0; i < PHOTON_LANES; ++i) {   // every lane stored, the kept ones counted
+                                int a = (bits >> i) & 1;
+                                cand[n] = photon_key(lane_d2[i], j0 + i);
+                                n += a;
+                                hist[lane_b[i]] += a;
+                            }
+                            cum += __builtin_popcount(bits);
+                            if (cum - hist[kbin] >= k_max) {
+                                // The bins below kbin hold k: find the k-th's bin again from the first.
+                                int below = 0, b = 0;
+                                while (below + hist[b] < k_max) below += hist[b++];
+                                kbin = b;
+                                cum = below + hist[b];
+                                bound = photon_bin_bound(kbin, scale, r2max);
+                            }
+                            continue;
+                        }
                     }
-                } else {
-                    photon_heap_sift_down(keys, n, 0, photon_key(d2i, j0 + i));   // replaces the farthest
-                    bound = photon_key_d2(keys[0]);
+                    int bits = photon_lane_bits(ok);
+                    while (bits) {   // heap mode: the photons in the lanes set, in order
+                        int i = __builtin_ctz(bits);
+                        bits &= bits - 1;
+                        float d2i = lane_d2[i];
+                        if (d2i >= bound) continue;   // the radius fell since the vector test
+                        photon_heap_sift_down(cand, k_max, 0, photon_key(d2i, j0 + i));   // replaces the farthest
+                        bound = photon_key_d2(cand[0]);
+                    }
                 }
             }
         }
     }
     if (n == 0) return (float3)(0.0f);
-    // With n = k photons the radius is set by the k-th, which lies on the boundary:
-    // sum/(pi r^2) would overestimate by k/(k-1) (the k-NN density bias), so that
-    // photon (the heap's root) is left out of the sum. Fewer than k photons: the radius is r_max.
-    int full = (n == k_max && k_max > 1);
-    float r2 = full ? photon_key_d2(keys[0]) : r2max;
+    // With k photons the radius is set by the k-th, which lies on the boundary: sum/(pi r^2)
+    // would overestimate by k/(k-1) (the k-NN density bias), so that photon is left out of
+    // the sum. Fewer than k photons: all of them, and the radius is r_max.
+    float r2 = r2max;
+    int first = 0;   // the photons summed: cand[first, n)
+    if (heap) {
+        first = k_max > 1;   // the root is the k-th
+        r2 = k_max > 1 ? photon_key_d2(cand[0]) : r2max;
+    } else if (cum >= k_max) {
+        // The k-th nearest is the (k - below)-th of bin kbin: the candidates of earlier bins
+        // come first, those of bin kbin are ranked (keys are distinct: they hold the index).
+        ulong tied[PHOTON_CANDIDATES];
+        int w = 0, t = 0;
+        for (int q = 0; q < n; ++q) {
+            ulong c = cand[q];
+            int b = photon_bin(photon_key_d2(c), scale);
+            cand[w] = c;
+            w += b < kbin;
+            tied[t] = c;
+            t += b == kbin;
+        }
+        int rank_k = k_max - 1 - w;
+        ulong kth = 0;
+        for (int a = 0; a < t; ++a) {
+            ulong c = tied[a];
+            int rank = 0;
+            for (int q = 0; q < t; ++q) rank += tied[q] < c;
+            cand[w] = c;
+            w += rank < rank_k;
+            kth = rank == rank_k ? c : kth;
+        }
+        if (k_max > 1) {
+            r2 = photon_key_d2(kth);
+        } else {
+            cand[w++] = kth;
+        }
+        n = w;
+    }
     float3 sum = (float3)(0.0f);
     if (PHOTON_DIFFUSE_SUM && m->type == MAT_DIFFUSE) {
         // f_r is the constant albedo / pi (wherever wo and wi are above the surface): the
         // sum of the powers arriving from above, times f_r once.
-        for (int q = full; q < n; ++q) {
-            int j = (int)(uint)keys[q];
+        for (int q = first; q < n; ++q) {
+            int j = (int)(uint)cand[q];
             if (dot(dir_power[2 * j].xyz, ns) > 1e-4f) sum += dir_power[2 * j + 1].xyz;
         }
         sum *= wo_l.z > 0.0f ? m->c0 * INV_PI_F : (float3)(0.0f);
     } else {
-        for (int q = full; q < n; ++q) {
-            int j = (int)(uint)keys[q];
+        for (int q = first; q < n; ++q) {
+            int j = (int)(uint)cand[q];
             float3 wi_l = to_local(dir_power[2 * j].xyz, tt, tb, ns);
             if (wi_l.z <= 1e-4f) continue;
             sum += bsdf_eval(m, wo_l, wi_l) / wi_l.z * dir_power[2 * j + 1].xyz;   // f_r (eval includes cos)
@@ -222,9 +351,7 @@ __kernel void photon_gather(
     __global const float* restrict ph_pos, int ph_stride,
     __global const float4* restrict ph_dir_power,
     __global const int4* restrict ph_table,
-    __global const int* restrict ph_starts,
-    __global const char4* restrict ph_offsets,
-    int ph_n_offsets, uint ph_mask, float4 ph_grid, float r_max, int k_max,
+    int ph_reach, uint ph_mask, float4 ph_grid, float r_max, int k_max,
     SAMPLE_PARAMS)
 {
     // Work-items run pixel-major (consecutive items: the samples of one pixel), so that a
@@ -288,7 +415,7 @@ __kernel void photon_gather(
                 L += beta * f * ls.Le / ls.pdf;
 #ifndef PHOTON_GATHER_NO_ESTIMATE
             L += beta * photon_estimate(&m, s.p, wo_l, tt, tb, ns, ng, ph_pos, ph_stride, ph_dir_power, ph_table,
-                                        ph_starts, ph_offsets, ph_n_offsets, ph_mask, ph_grid, r_max, k_max);
+                                        ph_reach, ph_mask, ph_grid, r_max, k_max);
 #endif
             break;
         }
