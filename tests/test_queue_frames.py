@@ -91,3 +91,19 @@ def test_cancel_of_a_sequence_stops_every_frame(queue):
     assert [f.state.value for f in infos] == ["cancelled", "cancelled", "cancelled"]
     assert [f.counts.done for f in infos] == [1, 0, 0]
     assert queue.claim("w1")[0] is None, "nothing of it is handed out"
+
+
+def test_frame_clock_reads_what_an_assembly_needs_of_the_job_and_the_redis_clock(queue):
+    assert queue.frame_clock("nosuch") is None
+    submit(queue)
+    queued = queue.frame_clock("seq000")
+    job = queue.get_job("seq000")
+    assert (queued.frame_start, queued.frame_step, queued.started) == (10, 2, job.created_at), "queued: from its creation"
+    before = queue.now()
+    run(queue)
+    clock, after = queue.frame_clock("seq000"), queue.now()
+    running_at = queue.get_job("seq000").running_at
+    assert running_at is not None and clock.started == running_at, "running: from its start"
+    assert before <= clock.now <= after, "the Redis clock (the scripts' NOW), not the API host's"
+    queue.submit("still0", priority=50, tiles=1, fields=FIELDS)
+    assert queue.frame_clock("still0")[:2] == (1, 1), "a still: frame 1, step 1"

@@ -35,6 +35,7 @@ from ..imaging.assemble import FilmAccumulator
 from ..imaging.exr import write_frame
 from ..imaging.preview import png_bytes
 from ..jobs import Job
+from ..protocol.frames import FrameClock
 from ..protocol.queue import Queue
 from ..protocol.tile_result import TileResult
 from ..scene import Scene, tile_grid
@@ -79,9 +80,9 @@ class FrameAssembly:
 
     def _assemble_frame_logged(self, job_id: str, index: int) -> None:
         try:
-            job = self.queue.get_job(job_id, tiles=False)
-            if job is not None:
-                missing = self.assemble_frame(job_id, job, index)
+            clock = self.queue.frame_clock(job_id)
+            if clock is not None:
+                missing = self.assemble_frame(job_id, clock, index)
                 if missing:  # the job's finalize sends them back to the queue
                     log.warning(
                         "job %s frame index %d: tile results %s are missing; the finalize renders them again", job_id, index, missing
@@ -89,8 +90,9 @@ class FrameAssembly:
         except Exception:  # the job's finalize assembles it again, and fails the job if it fails again
             log.exception("assembling frame index %d of job %s failed", index, job_id)
 
-    def assemble_frame(self, job_id: str, job: Job, index: int) -> list[int]:
-        """Write frame ``index``'s image and preview and record it; the tile tasks whose results are missing."""
+    def assemble_frame(self, job_id: str, job: Job | FrameClock, index: int) -> list[int]:
+        """Write frame ``index``'s image and record it; the tile tasks whose results are missing.
+        ``job``: the job, or its `FrameClock` (which also carries the clock's reading)."""
         scene = self.scene(job_id)
         if scene is None:
             return []
@@ -112,8 +114,10 @@ class FrameAssembly:
             if missing:
                 return missing
             image = acc.image()
-        started = job.running_at or job.created_at
-        seconds = max(0.0, self.queue.now() - started)
+        if isinstance(job, FrameClock):
+            seconds = max(0.0, job.now - job.started)
+        else:
+            seconds = max(0.0, self.queue.now() - (job.running_at or job.created_at))
         private_dir(self.storage.frame_image_path(job_id, frame).parent)
         write_frame(self.storage.frame_image_path(job_id, frame), image, self._frame_scene(scene, frame), seconds, __version__)
         self.queue.frame_done(job_id, index)

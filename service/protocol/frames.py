@@ -24,7 +24,7 @@ frame is through (``resume_state``).
 
 from __future__ import annotations
 
-from typing import Any, cast
+from typing import Any, NamedTuple, cast
 
 from ..jobs import FrameInfo, FrameState, Job, TileCounts, TileInfo, TileState
 from .records import ms_to_s, task_fields
@@ -82,6 +82,16 @@ def frame_index(job: Job, frame: int) -> int | None:
     return i if i < job.frames else None
 
 
+class FrameClock(NamedTuple):
+    """What a frame's assembly reads of its job (`Frames.frame_clock`): the frame numbering,
+    when the job started (running, else created; s), and the Redis clock now (s)."""
+
+    frame_start: int
+    frame_step: int
+    started: float
+    now: float
+
+
 class Frames:
     """The queue's operations on a sequence's frames (mixed into `Queue`)."""
 
@@ -97,6 +107,19 @@ class Frames:
 
     def tiles_hash(self, job_id: str) -> dict:
         return cast("dict", self.r.hgetall(f"{self.prefix}:job:{job_id}:tiles"))
+
+    def frame_clock(self, job_id: str) -> FrameClock | None:
+        """The job's frame numbering, start and the clock, in one round trip of plain reads (None: no
+        such job). A frame's assembly needs no more of the job: `get_job` (its log, blocklist,
+        the model) and the clock's script cost the assembly thread twice as much, per frame."""
+        p = self.r.pipeline(transaction=False)
+        p.hmget(f"{self.prefix}:job:{job_id}", "id", "frame_start", "frame_step", "running_at", "created_at")
+        p.time()
+        (jid, start, step, running, created), (sec, usec) = p.execute()
+        if jid is None:
+            return None
+        started = ms_to_s(running) or ms_to_s(created) or 0.0
+        return FrameClock(int(start or 1), int(step or 1), started, int(sec) + int(usec) // 1000 / 1000.0)
 
     def frame_done(self, job_id: str, index: int) -> str:
         """Record frame ``index`` assembled: 'ok', 'duplicate', 'no' (retried meanwhile) or 'gone'."""
