@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 
 from service.client import FarmClient, FarmError
-from service.localfarm import LocalFarm
+from service.localfarm import LocalFarm, listen_on
 from service.redis_server import PrivateRedis
 from service.settings import Settings
 
@@ -65,6 +65,17 @@ class TestFarm(LocalFarm):
         super().start(timeout)
         self.client = FarmClient(self.url, self.settings.token)  # the client token, when the farm has one
         return self
+
+    def claim_port(self) -> None:
+        """LocalFarm's, but the first claim binds port 0 and takes the port the kernel gives: two test
+        processes (scripts/test runs two) starting farms at once can never be handed the same free port
+        between LocalFarm's pick and its bind. A later claim (the API started again) rebinds that port."""
+        if self._listener is None and not getattr(self, "_port_claimed", False):
+            self._listener = listen_on(self.host, 0)
+            self.port = self._listener.getsockname()[1]
+            self.url = f"http://{self.host}:{self.port}"
+        self._port_claimed = True
+        super().claim_port()
 
     def stop(self, timeout: float = 15.0) -> None:
         if getattr(self, "client", None) is not None:
