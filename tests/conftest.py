@@ -4,7 +4,7 @@ Kernels run for real on PoCL. The cache directory persists between runs
 (``POCL_CACHE_DIR``, default ~/.cache/clfarm/pocl) so that only the first run
 pays PoCL's compile time.
 
-``scripts/test`` runs the suite in two processes (pytest-xdist, ``-n 2 --dist loadgroup``):
+``scripts/test`` runs the suite in two processes (pytest-xdist, ``-n 2 --dist loadfile``):
 most farm tests wait (on leases, restarts, process start-ups), so the two share two cores.
 Each test module is one unit of work, run whole by one process, so that a module-scoped farm
 starts once (`pytest_collection_modifyitems` below gives every test its module's
