@@ -7,8 +7,8 @@ pays PoCL's compile time.
 ``scripts/test`` runs the suite in two processes (pytest-xdist, ``-n 2 --dist loadfile``):
 most farm tests wait (on leases, restarts, process start-ups), so the two share two cores.
 Each test module is one unit of work, run whole by one process, so that a module-scoped farm
-starts once (`pytest_collection_modifyitems` below gives every test its module's
-``xdist_group`` unless the test names one itself). ``scripts/test -n 0`` runs in one process,
+starts once (``loadfile``; under ``--dist loadgroup`` `pytest_collection_modifyitems` below gives
+every test its module's ``xdist_group`` unless the test names one itself). ``scripts/test -n 0`` runs in one process,
 as plain ``python -m pytest`` does.
 """
 
