@@ -8,7 +8,7 @@ setup(
             "worker.bvh._build",
             sources=["worker/bvh/_build.c"],
             # generated from kernels/layout/bvh.py (python -m kernels.layout), committed
-            depends=["worker/bvh/bvh_layout.h"],
+            depends=["worker/bvh/bvh_layout.h", "worker/bvh/bvh_lanes.h"],  # bvh_lanes.h: shared with _refit.c
             extra_compile_args=["-O3", "-std=c99", "-fno-math-errno", "-pthread"],
             extra_link_args=["-pthread"],  # the builder's threads (worker/bvh/_build.c)
         ),
@@ -16,7 +16,7 @@ setup(
         Extension(
             "worker.bvh._refit",
             sources=["worker/bvh/_refit.c"],
-            depends=["worker/bvh/bvh_layout.h"],
+            depends=["worker/bvh/bvh_layout.h", "worker/bvh/bvh_lanes.h"],
             extra_compile_args=["-O3", "-std=c99", "-fno-math-errno"],
         ),
         # the OBJ reader's scanner (service/scene/meshfile.py falls back to numpy without it)

@@ -19,6 +19,7 @@ from farm_fixtures import farm_factory, tiny_scene  # noqa: F401
 from geometry_kernels import device
 from test_bvh import random_scene, rays_into, reference
 
+from tests.bvh_walk import walk_tree
 from worker.bvh.build import EMPTY_REF, NODE_FLOATS, PAR_ROWS, SPH_ROWS, TRI_ROWS, build_bvh, decode_leaf
 from worker.bvh.refit import refit_bvh, sah_cost, topology_key
 from worker.geometry import GeometryBuffers, RayQueries
@@ -107,28 +108,19 @@ def walk(bvh, tris, sph, pairs):
             seen[kind].extend(np.unique(ids).tolist())
         return np.concatenate(pts)
 
-    def node(i):
-        for c in range(8):
-            ref = int(children[i, c])
-            if ref == EMPTY_REF:
-                continue
-            lo = nodes[i, [c, 16 + c, 32 + c]]
-            hi = nodes[i, [8 + c, 24 + c, 40 + c]]
-            if ref >= 0:
-                sub, valid = nodes[ref], children[ref] != EMPTY_REF
-                for a in range(3):
-                    assert np.all(sub[16 * a : 16 * a + 8][valid] >= lo[a]) and np.all(sub[16 * a + 8 : 16 * a + 16][valid] <= hi[a])
-                    # and tightly: the parent's box is the union of the child's boxes
-                    assert sub[16 * a : 16 * a + 8][valid].min() == lo[a] and sub[16 * a + 8 : 16 * a + 16][valid].max() == hi[a]
-                node(ref)
-            else:
-                pts = leaf_points(ref)
-                assert np.all(pts >= lo) and np.all(pts <= hi), "a leaf box misses a primitive of the new frame"
+    def inner(ref, lo, hi):
+        sub, valid = nodes[ref], children[ref] != EMPTY_REF
+        for a in range(3):
+            assert np.all(sub[16 * a : 16 * a + 8][valid] >= lo[a]) and np.all(sub[16 * a + 8 : 16 * a + 16][valid] <= hi[a])
+            # and tightly: the parent's box is the union of the child's boxes
+            assert sub[16 * a : 16 * a + 8][valid].min() == lo[a] and sub[16 * a + 8 : 16 * a + 16][valid].max() == hi[a]
 
-    if bvh.root >= 0:
-        node(bvh.root)
-    elif bvh.root != EMPTY_REF:
-        leaf_points(bvh.root)
+    def leaf(ref, lo, hi):
+        pts = leaf_points(ref)
+        if lo is not None:
+            assert np.all(pts >= lo) and np.all(pts <= hi), "a leaf box misses a primitive of the new frame"
+
+    walk_tree(bvh, leaf, inner)
     return seen
 
 

@@ -26,6 +26,7 @@ from geometry_kernels import random_unit, ref_triangles, run_pairs
 
 import kernels
 from service.scene import validate_scene
+from tests.bvh_walk import walk_tree
 from tests.scenes import scene
 from worker.bvh.build import (
     EMPTY_REF,
@@ -470,8 +471,6 @@ def _walk(bvh, tris, pairs, sph):
     """Structure of a BVH with parallelograms: every packet's rows, the leaf boxes, and
     which triangles (alone or in pairs) and spheres it holds."""
     W = bvh.packet_width
-    nodes = bvh.nodes.reshape(-1, NODE_FLOATS)
-    children = nodes[:, 48:56].view(np.int32)
     seen = {"tri": [], "par": [], "sph": []}
     kinds = {LEAF_TRI: 0, LEAF_SPH: 0, LEAF_PAR: 0}
 
@@ -506,22 +505,7 @@ def _walk(bvh, tris, pairs, sph):
             if lo is not None:
                 assert np.all(pts >= lo) and np.all(pts <= hi)
 
-    def node(i):
-        for c in range(8):
-            ref = int(children[i, c])
-            if ref == EMPTY_REF:
-                continue
-            lo = nodes[i, [c, 16 + c, 32 + c]]
-            hi = nodes[i, [8 + c, 24 + c, 40 + c]]
-            if ref >= 0:
-                node(ref)
-            else:
-                leaf(ref, lo, hi)
-
-    if bvh.root >= 0:
-        node(bvh.root)
-    elif bvh.root != EMPTY_REF:
-        leaf(bvh.root, None, None)
+    walk_tree(bvh, leaf)
     return seen, kinds
 
 

@@ -20,9 +20,10 @@ from geometry_kernels import closest_of, device, ref_triangles
 import kernels
 from service.scene import SceneError, validate_scene
 from service.scene.timeline import scene_at
+from tests.bvh_walk import walk_tree
 from tests.image_blocks import blocks
 from tests.test_motion_blur import CLOSE, FRAME, OPEN, moving, stills_average
-from worker.bvh.build import EMPTY_REF, NODE_FLOATS, SPH_ROWS, TRI_ROWS, build_bvh, decode_leaf
+from worker.bvh.build import EMPTY_REF, SPH_ROWS, TRI_ROWS, build_bvh, decode_leaf
 from worker.bvh.moving_triangles import MovingTriangles
 from worker.geometry import GeometryBuffers
 from worker.render import render_frame
@@ -52,8 +53,6 @@ def test_bounds_hold_every_moving_triangle_at_both_ends():
     bvh = build_bvh(tris, sph, moving_triangles=mt)
     assert bvh.stats["n_moving_triangles"] == len(mt)
     W = bvh.packet_width
-    nodes = bvh.nodes.reshape(-1, NODE_FLOATS)
-    children = nodes[:, 48:56].view(np.int32)
     slot = {int(i): j for j, i in enumerate(mt.index)}
     found_moving, found_static, found_spheres = [], [], []
 
@@ -93,15 +92,7 @@ def test_bounds_hold_every_moving_triangle_at_both_ends():
                 mid = 0.5 * (mt.v0[j] + mt.v1[j])
                 assert np.all(mid >= lo) and np.all(mid <= hi)
 
-    def node(i):
-        for c in range(8):
-            ref = int(children[i, c])
-            if ref == EMPTY_REF:
-                continue
-            lo, hi = nodes[i, [c, 16 + c, 32 + c]], nodes[i, [8 + c, 24 + c, 40 + c]]
-            node(ref) if ref >= 0 else leaf(ref, lo, hi)
-
-    node(bvh.root)
+    walk_tree(bvh, leaf)
     assert sorted(set(found_moving)) == sorted(mt.index.tolist())
     static = np.setdiff1d(np.arange(len(tris)), mt.index)
     assert sorted(set(found_static)) == static.tolist()

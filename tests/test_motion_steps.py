@@ -22,9 +22,10 @@ from geometry_kernels import closest_of, device, ref_triangles
 import kernels
 from service.scene import SceneError, validate_scene
 from service.scene.timeline import scene_at, scene_at_time
+from tests.bvh_walk import walk_tree
 from tests.image_blocks import blocks
 from tests.test_motion_blur_mesh import EDGE, TRACE_AT
-from worker.bvh.build import EMPTY_REF, NODE_FLOATS, SPH_ROWS, TRI_ROWS, build_bvh, decode_leaf
+from worker.bvh.build import EMPTY_REF, SPH_ROWS, TRI_ROWS, build_bvh, decode_leaf
 from worker.bvh.ellipsoids import MovingSpheres
 from worker.bvh.moving_triangles import MovingTriangles
 from worker.geometry import GeometryBuffers
@@ -173,8 +174,6 @@ def test_segment_boxes_hold_each_segment():
     bvh = build_bvh(tris, spheres, moving_triangles=mt, moving_spheres=ms)
     assert bvh.stats["motion_steps"] == 4
     W = bvh.packet_width
-    nodes = bvh.nodes.reshape(-1, NODE_FLOATS)
-    children = nodes[:, 48:56].view(np.int32)
     slot = {int(i): j for j, i in enumerate(mt.index)}
     found: set[tuple] = set()
     times = np.float32(mt.times)
@@ -221,15 +220,7 @@ def test_segment_boxes_hold_each_segment():
                     np.testing.assert_allclose(rec[0:3] + rec[3:6], ms.centres[j + 1, i], atol=1e-5)
                     found.add(("s", i, j))
 
-    def node(i):
-        for c in range(8):
-            ref = int(children[i, c])
-            if ref == EMPTY_REF:
-                continue
-            lo, hi = nodes[i, [c, 16 + c, 32 + c]], nodes[i, [8 + c, 24 + c, 40 + c]]
-            node(ref) if ref >= 0 else leaf(ref, lo, hi)
-
-    node(bvh.root)
+    walk_tree(bvh, leaf)
     want = {("t", i, j) for i in range(len(mt)) for j in range(3)} | {("s", i, j) for i in range(len(ms)) for j in range(3)}
     assert found == want
 

@@ -37,6 +37,7 @@
 
 /* ---- device layout: kernels/layout/bvh.py, through the generated bvh_layout.h -- */
 #include "bvh_layout.h"
+#include "bvh_lanes.h"
 #define WIDE BVH_WIDE
 #define NODE_FLOATS BVH_NODE_FLOATS
 #define CHILD_OFFSET BVH_CHILD_OFFSET
@@ -46,10 +47,6 @@
 #define KIND_SPH LEAF_SPH
 #define KIND_PAR LEAF_PAR
 #define MAX_BINS 32
-
-typedef struct {
-    float lo[3], hi[3];
-} Box;
 
 typedef struct {  /* a primitive reference, partitioned in place during the build */
     float lo[3], hi[3];
@@ -81,25 +78,11 @@ typedef struct {
     int64_t kind_splits;   /* nodes split into their triangles and their parallelograms */
 } Builder;
 
-static inline void box_empty(Box *b) {
-    for (int a = 0; a < 3; a++) { b->lo[a] = INFINITY; b->hi[a] = -INFINITY; }
-}
 static inline void box_grow_ref(Box *b, const Ref *r) {
     for (int a = 0; a < 3; a++) {
         if (r->lo[a] < b->lo[a]) b->lo[a] = r->lo[a];
         if (r->hi[a] > b->hi[a]) b->hi[a] = r->hi[a];
     }
-}
-static inline void box_grow(Box *b, const Box *c) {
-    for (int a = 0; a < 3; a++) {
-        if (c->lo[a] < b->lo[a]) b->lo[a] = c->lo[a];
-        if (c->hi[a] > b->hi[a]) b->hi[a] = c->hi[a];
-    }
-}
-static inline double box_area(const Box *b) {
-    double dx = (double)b->hi[0] - b->lo[0], dy = (double)b->hi[1] - b->lo[1], dz = (double)b->hi[2] - b->lo[2];
-    if (dx < 0 || dy < 0 || dz < 0) return 0.0;
-    return dx * dy + dy * dz + dz * dx;
 }
 
 static inline double leaf_cost(const Builder *B, int64_t n) {
@@ -590,51 +573,21 @@ typedef struct {
     int error;
 } Collapse;
 
-static inline int32_t as_i32(float f) { int32_t i; memcpy(&i, &f, 4); return i; }
-static inline float as_f32(int32_t i) { float f; memcpy(&f, &i, 4); return f; }
-
-/* 2 |p1 + p3 - p0 - p2|_1 of a parallelogram (0 when its float corners close exactly),
- * rounded up: the slack its edge tolerance gets for the far edges, whose lines the
- * device takes through p0 + e1 and p0 + e2 instead of through p2
- * (kernels/geometry/parallelogram_intersector.cl). */
-static float closure_slack(const float *a, const float *b) {
-    double sum = 0.0;
-    for (int k = 0; k < 3; k++)
-        sum += fabs(((double)a[3 + k] + (double)b[6 + k]) - ((double)a[k] + (double)a[6 + k]));
-    float f = (float)(2.0 * sum);
-    if ((double)f < 2.0 * sum) f = nextafterf(f, INFINITY);
-    return f;
-}
 
 /* Write lane l of packet pk (row stride W) for the primitive ref.prim of kind C->kind. */
 static void write_lane(const Collapse *C, float *pk, int W, int l, int32_t prim) {
     if (C->kind == 1) {
-        const float *s = C->sph + (int64_t)prim * 4;
-        float r = fabsf(s[3]);
-        float m = fmaxf(fabsf(s[0]), fmaxf(fabsf(s[1]), fabsf(s[2])));
-        for (int a = 0; a < 3; a++) pk[(SPH_C_X_ROW + a) * W + l] = s[a];
-        pk[SPH_RADIUS_ROW * W + l] = r;
-        pk[SPH_TOLBASE_ROW * W + l] = r * (r + m);
+        lane_sphere(pk, W, l, C->sph + (int64_t)prim * 4);
         pk[SPH_ID_ROW * W + l] = as_f32(prim);
     } else if (prim >= 0) {
-        const float *v = C->tris + (int64_t)prim * 9;
-        for (int a = 0; a < 3; a++) {
-            pk[(TRI_V0_X_ROW + a) * W + l] = v[a];
-            pk[(TRI_E1_X_ROW + a) * W + l] = v[3 + a] - v[a];
-            pk[(TRI_E2_X_ROW + a) * W + l] = v[6 + a] - v[a];
-        }
+        lane_triangle(pk, W, l, C->tris + (int64_t)prim * 9);
         pk[TRI_ID_ROW * W + l] = as_f32(prim);
     } else {
         const int64_t q = ~(int64_t)prim;
         const int32_t ia = C->pairs[2 * q], ib = C->pairs[2 * q + 1];
         const float *a = C->tris + (int64_t)ia * 9, *b = C->tris + (int64_t)ib * 9;
-        for (int k = 0; k < 3; k++) {
-            pk[(PAR_P0_X_ROW + k) * W + l] = a[k];
-            pk[(PAR_E1_X_ROW + k) * W + l] = a[3 + k] - a[k]; /* e1 = p1 - p0, as triangle a's */
-            pk[(PAR_E2_X_ROW + k) * W + l] = b[6 + k] - b[k]; /* e2 = p3 - p0, as triangle b's */
-        }
+        lane_parallelogram(pk, W, l, a, b);
         pk[PAR_IDA_ROW * W + l] = as_f32(ia);
-        pk[PAR_DK_ROW * W + l] = closure_slack(a, b);
         pk[PAR_IDB_ROW * W + l] = as_f32(ib);
     }
 }
@@ -850,16 +803,6 @@ static int get_int_buffer(PyObject *obj, Py_buffer *view, const char *what) {
     return 0;
 }
 
-static int get_float_buffer(PyObject *obj, Py_buffer *view, const char *what) {
-    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return -1;
-    if (view->itemsize != 4 || (view->format && strcmp(view->format, "f") != 0 && strcmp(view->format, "<f") != 0 && strcmp(view->format, "=f") != 0)) {
-        PyErr_Format(PyExc_TypeError, "%s must be a C-contiguous float32 buffer", what);
-        PyBuffer_Release(view);
-        return -1;
-    }
-    return 0;
-}
-
 static PyObject *py_build(PyObject *self, PyObject *args, PyObject *kw) {
     static char *kwlist[] = {"triangles", "spheres", "packet_width", "max_leaf", "bins", "max_depth", "packet_cost",
                              "pairs", "small_tree", "threads", "sphere_boxes", NULL};
@@ -878,8 +821,8 @@ static PyObject *py_build(PyObject *self, PyObject *args, PyObject *kw) {
     if (max_depth < 4 || max_depth > 200) return PyErr_Format(PyExc_ValueError, "max_depth must be in 4..200");
 
     Py_buffer tv, sv;
-    if (get_float_buffer(tri_obj, &tv, "triangles") < 0) return NULL;
-    if (get_float_buffer(sph_obj, &sv, "spheres") < 0) { PyBuffer_Release(&tv); return NULL; }
+    if (get_float_buffer(tri_obj, &tv, "triangles", 0) < 0) return NULL;
+    if (get_float_buffer(sph_obj, &sv, "spheres", 0) < 0) { PyBuffer_Release(&tv); return NULL; }
     int64_t nt = (int64_t)(tv.len / 4) / 9, ns = (int64_t)(sv.len / 4) / 4;
     if (nt * 9 * 4 != tv.len || ns * 4 * 4 != sv.len || nt > INT32_MAX / 2 || ns > INT32_MAX / 2) {
         PyBuffer_Release(&tv);
@@ -889,7 +832,7 @@ static PyObject *py_build(PyObject *self, PyObject *args, PyObject *kw) {
     Py_buffer bv = {0};
     int have_boxes = 0;
     if (box_obj != Py_None) {
-        if (get_float_buffer(box_obj, &bv, "sphere_boxes") < 0) { PyBuffer_Release(&tv); PyBuffer_Release(&sv); return NULL; }
+        if (get_float_buffer(box_obj, &bv, "sphere_boxes", 0) < 0) { PyBuffer_Release(&tv); PyBuffer_Release(&sv); return NULL; }
         have_boxes = 1;
         if (bv.len != ns * 6 * 4) {
             PyBuffer_Release(&tv);

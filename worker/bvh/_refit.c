@@ -34,39 +34,19 @@
 #include <string.h>
 
 #include "bvh_layout.h"
+#include "bvh_lanes.h"
 #define WIDE BVH_WIDE
 #define NODE_FLOATS BVH_NODE_FLOATS
 #define EMPTY_REF ((int32_t)BVH_EMPTY_REF)
 
-typedef struct {
-    float lo[3], hi[3];
-} Box;
-
 static const int LO_ROW[3] = {BVH_NODE_LO_X, BVH_NODE_LO_Y, BVH_NODE_LO_Z};
 static const int HI_ROW[3] = {BVH_NODE_HI_X, BVH_NODE_HI_Y, BVH_NODE_HI_Z};
 
-static inline int32_t as_i32(float f) { int32_t i; memcpy(&i, &f, 4); return i; }
-static inline float as_f32(int32_t i) { float f; memcpy(&f, &i, 4); return f; }
-
-static inline void box_empty(Box *b) {
-    for (int a = 0; a < 3; a++) { b->lo[a] = INFINITY; b->hi[a] = -INFINITY; }
-}
 static inline void box_point(Box *b, const float *p) {
     for (int a = 0; a < 3; a++) {
         if (p[a] < b->lo[a]) b->lo[a] = p[a];
         if (p[a] > b->hi[a]) b->hi[a] = p[a];
     }
-}
-static inline void box_grow(Box *b, const Box *c) {
-    for (int a = 0; a < 3; a++) {
-        if (c->lo[a] < b->lo[a]) b->lo[a] = c->lo[a];
-        if (c->hi[a] > b->hi[a]) b->hi[a] = c->hi[a];
-    }
-}
-static inline double box_area(const Box *b) { /* _build.c's box_area */
-    double dx = (double)b->hi[0] - b->lo[0], dy = (double)b->hi[1] - b->lo[1], dz = (double)b->hi[2] - b->lo[2];
-    if (dx < 0 || dy < 0 || dz < 0) return 0.0;
-    return dx * dy + dy * dz + dz * dx;
 }
 
 static inline void slot_box(const float *nd, int c, Box *b) {
@@ -98,16 +78,6 @@ static void decode_leaf(int32_t ref, int W, int *kind, int *packets, int64_t *fi
 
 static inline int leaf_rows(int kind) { return kind == LEAF_TRI ? TRI_ROWS : kind == LEAF_PAR ? PAR_ROWS : SPH_ROWS; }
 
-/* 2 |p1 + p3 - p0 - p2|_1 rounded up: _build.c's closure_slack, to the bit. */
-static float closure_slack(const float *a, const float *b) {
-    double sum = 0.0;
-    for (int k = 0; k < 3; k++)
-        sum += fabs(((double)a[3 + k] + (double)b[6 + k]) - ((double)a[k] + (double)a[6 + k]));
-    float f = (float)(2.0 * sum);
-    if ((double)f < 2.0 * sum) f = nextafterf(f, INFINITY);
-    return f;
-}
-
 typedef struct {
     const float *nodes, *prims; /* the source tree */
     float *nodes_out, *prims_out;
@@ -130,10 +100,7 @@ static void refit_lane(Refit *R, int kind, float *pk, int l, Box *box) {
         if (pk[SPH_RADIUS_ROW * W + l] < 0.0f) { R->error = "a record lane (ellipsoid, moving or disk primitive)"; return; }
         const float *s = R->sph + (int64_t)id * 4;
         float r = fabsf(s[3]);
-        float m = fmaxf(fabsf(s[0]), fmaxf(fabsf(s[1]), fabsf(s[2])));
-        for (int a = 0; a < 3; a++) pk[(SPH_C_X_ROW + a) * W + l] = s[a];
-        pk[SPH_RADIUS_ROW * W + l] = r;
-        pk[SPH_TOLBASE_ROW * W + l] = r * (r + m);
+        lane_sphere(pk, W, l, s);
         for (int a = 0; a < 3; a++) {
             float lo = nextafterf(s[a] - r, -INFINITY), hi = nextafterf(s[a] + r, INFINITY);
             if (lo < box->lo[a]) box->lo[a] = lo;
@@ -143,22 +110,13 @@ static void refit_lane(Refit *R, int kind, float *pk, int l, Box *box) {
         int32_t id = as_i32(pk[TRI_ID_ROW * W + l]);
         if (id < 0 || id >= R->nt) { R->error = "a triangle id out of range"; return; }
         const float *v = R->tris + (int64_t)id * 9;
-        for (int a = 0; a < 3; a++) {
-            pk[(TRI_V0_X_ROW + a) * W + l] = v[a];
-            pk[(TRI_E1_X_ROW + a) * W + l] = v[3 + a] - v[a];
-            pk[(TRI_E2_X_ROW + a) * W + l] = v[6 + a] - v[a];
-        }
+        lane_triangle(pk, W, l, v);
         for (int c = 0; c < 3; c++) box_point(box, v + 3 * c);
     } else {
         int32_t ia = as_i32(pk[PAR_IDA_ROW * W + l]), ib = as_i32(pk[PAR_IDB_ROW * W + l]);
         if (ia < 0 || ia >= R->nt || ib < 0 || ib >= R->nt) { R->error = "a parallelogram's triangle id out of range"; return; }
         const float *a = R->tris + (int64_t)ia * 9, *b = R->tris + (int64_t)ib * 9;
-        for (int k = 0; k < 3; k++) {
-            pk[(PAR_P0_X_ROW + k) * W + l] = a[k];
-            pk[(PAR_E1_X_ROW + k) * W + l] = a[3 + k] - a[k];
-            pk[(PAR_E2_X_ROW + k) * W + l] = b[6 + k] - b[k];
-        }
-        pk[PAR_DK_ROW * W + l] = closure_slack(a, b);
+        lane_parallelogram(pk, W, l, a, b);
         for (int c = 0; c < 3; c++) box_point(box, a + 3 * c); /* p0 p1 p2, then p3 */
         box_point(box, b + 6);
     }
@@ -202,17 +160,6 @@ static PyObject *spans(const uint8_t *flag, int64_t n, int64_t unit) {
         v[k++] = j * unit;
     }
     return out;
-}
-
-static int get_float_buffer(PyObject *obj, Py_buffer *view, const char *what, int writable) {
-    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
-    if (PyObject_GetBuffer(obj, view, flags) < 0) return -1;
-    if (view->itemsize != 4 || (view->format && strcmp(view->format, "f") != 0 && strcmp(view->format, "<f") != 0 && strcmp(view->format, "=f") != 0)) {
-        PyErr_Format(PyExc_TypeError, "%s must be a C-contiguous float32 buffer", what);
-        PyBuffer_Release(view);
-        return -1;
-    }
-    return 0;
 }
 
 static PyObject *py_refit(PyObject *self, PyObject *args, PyObject *kw) {
