@@ -166,6 +166,14 @@ def test_the_api_client_streams_a_blob_into_an_aligned_buffer(api, built):
     assert again is not None and bytes(again) == server.blob and server.flaky_gets == 2
 
 
+def test_the_api_client_refuses_a_blob_over_its_limit_unread(api):
+    # an answer announcing more than max_prepared_bytes gets no buffer of that size: None (built here)
+    server, client = api
+    assert client.prepared("good", lambda: True, max_bytes=len(server.blob) - 1) is None
+    got = client.prepared("good", lambda: True, max_bytes=len(server.blob))
+    assert got is not None and bytes(got) == server.blob
+
+
 def test_the_api_client_sends_a_blob_as_its_pieces(api, built):
     server, client = api
     parts = prepared.to_parts(built[2])

@@ -50,13 +50,25 @@ def _check_status(resp: httpx.Response) -> None:
         raise ApiRefused(resp.status_code, _detail(resp))
 
 
-def _aligned_body(resp: httpx.Response) -> memoryview:
+class _TooLarge(Exception):
+    """A body over the size its caller takes: not read (the caller does without it)."""
+
+
+def _aligned_body(resp: httpx.Response, max_bytes: int) -> memoryview:
     """A streamed response's body read into an ALIGN-aligned buffer of its Content-Length
     (worker/zero_copy.py), chunk by chunk: no list of chunks joined into a second copy. A body
-    without a length (or encoded) is read as bytes."""
+    without a length (or encoded) is read as bytes. Over max_bytes (announced or read):
+    `_TooLarge`, before any buffer of that size is made (the API's answer is not trusted)."""
     length = resp.headers.get("content-length", "")
     if not length.isdigit() or resp.headers.get("content-encoding", "identity") != "identity":
-        return memoryview(resp.read())
+        body = bytearray()
+        for chunk in resp.iter_bytes():
+            body += chunk
+            if len(body) > max_bytes:
+                raise _TooLarge(f"the body is over {max_bytes} bytes")
+        return memoryview(bytes(body))
+    if int(length) > max_bytes:
+        raise _TooLarge(f"its Content-Length {length} is over {max_bytes} bytes")
     buf = aligned_empty(int(length), np.uint8)
     at = 0
     for chunk in resp.iter_raw():
@@ -201,9 +213,10 @@ class ApiClient:
         )
         return resp.json()["results"]
 
-    def prepared(self, key: str, keep_trying: Callable[[], bool]) -> memoryview | None:
+    def prepared(self, key: str, keep_trying: Callable[[], bool], max_bytes: int = 2 * 1024**3) -> memoryview | None:
         """A prepared BVH's bytes (untrusted: worker/bvh/prepared.py checks them), or None when the
-        API has none: streamed into an aligned buffer, which the BVH's arrays then are views of."""
+        API has none, or one over max_bytes (the settings' max_prepared_bytes: the BVH is then
+        built here): streamed into an aligned buffer, which the BVH's arrays then are views of."""
         url = f"/v1/prepared/{key}"
 
         def attempt() -> memoryview:
@@ -212,12 +225,15 @@ class ApiClient:
                     if resp.status_code >= 400:
                         resp.read()  # (the detail)
                         _check_status(resp)
-                    return _aligned_body(resp)
+                    return _aligned_body(resp, max_bytes)
             except httpx.TransportError as e:
                 raise _Unavailable(f"{type(e).__name__}: {e}") from None
 
         try:
             return self._retrying("GET", url, keep_trying, attempt)
+        except _TooLarge as e:
+            log.warning("prepared BVH %s refused: %s (it is built here instead)", key, e)
+            return None
         except ApiRefused as e:
             if e.status == 404:
                 return None

@@ -159,15 +159,15 @@ class _ApiBvhShare:
 
     FETCH_SECONDS, STORE_SECONDS = 10.0, 60.0
 
-    def __init__(self, api: ApiClient, keep_trying: Callable[[], bool]):
-        self.api, self.keep_trying = api, keep_trying
+    def __init__(self, api: ApiClient, keep_trying: Callable[[], bool], max_bytes: int):
+        self.api, self.keep_trying, self.max_bytes = api, keep_trying, max_bytes
 
     def _until(self, seconds: float) -> Callable[[], bool]:
         deadline = time.monotonic() + seconds
         return lambda: self.keep_trying() and time.monotonic() < deadline
 
     def fetch(self, key: str) -> memoryview | None:
-        return self.api.prepared(key, self._until(self.FETCH_SECONDS))
+        return self.api.prepared(key, self._until(self.FETCH_SECONDS), self.max_bytes)
 
     def store(self, key: str, parts: list[bytes | memoryview]) -> None:
         self.api.put_prepared(key, parts, self._until(self.STORE_SECONDS))
@@ -446,7 +446,7 @@ class Worker:
 
         scene = validate_scene(self.api.scene_json(job_id, keep_trying), self.settings.limits)
         assets = AssetSource(fetch=lambda sha: self.api.asset(sha, keep_trying))
-        share = _ApiBvhShare(self.api, keep_trying) if self.settings.share_prepared else None
+        share = _ApiBvhShare(self.api, keep_trying, self.settings.max_prepared_bytes) if self.settings.share_prepared else None
         if is_sequence(scene):  # each frame's renderer is made when its first tile comes
             assert self.device is not None
             frames = FrameRenderers(
