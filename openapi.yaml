@@ -4656,6 +4656,12 @@ components:
           - 1.0
           description: linear-RGB factor on the Fresnel reflectance
           title: Tint
+        two_sided:
+          default: true
+          description: 'reflect on both sides (the default); false: the back face is black, as Mitsuba''s conductor without
+            twosided'
+          title: Two Sided
+          type: boolean
       title: Conductor
       type: object
     Crop:
@@ -6268,6 +6274,12 @@ components:
           - 1.0
           description: linear-RGB factor on the reflected light
           title: Reflectance
+        two_sided:
+          default: true
+          description: 'reflect on both sides (the default); false: the back face is black, as Mitsuba''s conductor without
+            twosided'
+          title: Two Sided
+          type: boolean
       title: Mirror
       type: object
     MitchellFilter:

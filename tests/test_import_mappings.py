@@ -126,7 +126,7 @@ def test_mitsuba_distribution_is_kept_and_smooth_alpha_warns(tmp_path):
 <emitter type="constant"/>"""
     r = _xml(body, tmp_path)
     m = r.scene["materials"]
-    assert m["a"] == {"type": "mirror", "reflectance": [1.0, 1.0, 1.0]}
+    assert m["a"] == {"type": "mirror", "reflectance": [1.0, 1.0, 1.0], "two_sided": False}  # one-sided, as Mitsuba's
     assert any("alpha below 1e-4: rendered as the smooth conductor" in w for w in r.warnings)
     # Mitsuba's default is beckmann; ggx (any case, as Mitsuba reads it) is clfarm's default; sample_visible: no warning
     assert m["b"]["distribution"] == "beckmann" and m["b"]["alpha"] == 0.2
