@@ -135,6 +135,21 @@ def test_bad_steps_are_refused_by_their_field(bad):
     assert any("camera.shutter.steps" in m for m in e.value.messages), e.value.messages
 
 
+def test_segments_beyond_max_triangles_are_refused_by_the_steps_field(monkeypatch):
+    """K - 1 segments of every moving triangle count against max_triangles, before they are made: a
+    20M-triangle moving mesh at 64 steps would be 1.26e9 segments (a worker out of memory)."""
+    from service.scene import Limits
+    from worker import motion_blur
+
+    real = motion_blur.get_settings()
+    small = real.model_copy(update={"limits": Limits(max_triangles=12 * 7)})  # a box: 12 triangles
+    monkeypatch.setattr(motion_blur, "get_settings", lambda: small)
+    assert frame_steps(turning(4, BOX, degrees=30, steps=8)) == 8  # 12 x 7 segments: at the limit
+    with pytest.raises(SceneError) as e:
+        frame_steps(turning(4, BOX, degrees=30, steps=9))
+    assert e.value.messages[0].startswith("camera.shutter.steps: 9 time steps make 96 segments of 12 moving triangles")
+
+
 def rotating_triangles(rng, n_static=200, n_moving=150, k=4):
     """Static and moving random triangles: the moving ones turn about their centres by up to ±1.2 rad and slide,
     evaluated at k steps (their motion between steps is then linear, as the device takes it)."""

@@ -30,10 +30,11 @@ from typing import Literal
 
 import numpy as np
 
-from service.scene import Scene
+from service.scene import Scene, SceneError
 from service.scene.camera import Camera
 from service.scene.shapes import Sphere
 from service.scene.timeline import motion_problem, scene_at_time, shutter_open, targets_of, track_values
+from service.settings import get_settings
 
 from .bvh.ellipsoids import MovingSpheres
 from .bvh.moving_triangles import MovingTriangles
@@ -212,12 +213,13 @@ def moving_triangles(
     if steps is None or shape_of_triangle is None:
         return MovingTriangles.none()
     owner = np.asarray(shape_of_triangle)
+    mine_of = {
+        si: np.nonzero(owner == si)[0] for si, shape in enumerate(scene.shapes) if not isinstance(shape, Sphere) and si in steps.matrices
+    }
+    _check_segments(sum(len(mine) for mine in mine_of.values()), len(steps.times))
     index, verts = [], []
-    for si, shape in enumerate(scene.shapes):
-        m = steps.matrices.get(si)
-        if isinstance(shape, Sphere) or m is None:
-            continue
-        mine = np.nonzero(owner == si)[0]
+    for si, mine in mine_of.items():
+        m, shape = steps.matrices[si], scene.shapes[si]
         if not len(mine):
             continue
         to_frame = np.linalg.inv(shape.matrix())
@@ -227,6 +229,19 @@ def moving_triangles(
     if not index:
         return MovingTriangles.none()
     return MovingTriangles(np.concatenate(index).astype(np.int64), np.concatenate(verts, axis=1), np.asarray(steps.times, np.float64))
+
+
+def _check_segments(n_moving: int, k: int) -> None:
+    """Each moving triangle is K - 1 segment primitives of the BVH (and K vertex sets in memory): together
+    they are held to max_triangles, as the scene's triangles are, before any of them is made."""
+    limit = get_settings().limits.max_triangles
+    if n_moving * (k - 1) > limit:
+        raise SceneError(
+            [
+                f"camera.shutter.steps: {k} time steps make {n_moving * (k - 1)} segments of {n_moving} moving "
+                f"triangles, beyond the limit max_triangles={limit}; give fewer steps"
+            ]
+        )
 
 
 def motion_table(scene: Scene, steps: Ends, shape_of_triangle: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
