@@ -182,19 +182,24 @@ def flythrough(width: int = 16, height: int = 16, tile: int = 8, spp: int = 2) -
 
 
 def test_a_24_frame_flythrough_survives_a_kill_9_of_a_worker_mid_sequence(farm_factory, tmp_path):
-    scene = flythrough()
+    # 128 spp: each frame's tiles take long enough that the kill lands mid-sequence (at 2 spp the
+    # whole sequence could end between two polls once uploads were batched)
+    scene = flythrough(spp=128)
     farm = farm_factory(workers=1, lease=1.5)
     victim = farm.wait_workers(1)[0]["id"]
     farm.add_worker()
     farm.wait_workers(2)
     jid = farm.client.submit(scene)["id"]
-    deadline, held = time.monotonic() + 60, None
-    while held is None and time.monotonic() < deadline:  # a few frames in, with a tile in the victim's hands
+    deadline, held, since = time.monotonic() + 60, None, None
+    while time.monotonic() < deadline:  # a few frames in, with a tile in the victim's hands if one is seen within 1 s
         job = farm.client.job(jid)
-        if job["frames_done"] >= 3:
-            held = next((t for t in job["tiles"] if t["state"] == "rendering" and t["worker"] == victim), None)
         if job["state"] == "done":
             break
+        if job["frames_done"] >= 1:  # (frames finish in bursts: a batch of uploads ends several at once)
+            since = since or time.monotonic()
+            held = next((t for t in job["tiles"] if t["state"] == "rendering" and t["worker"] == victim), None)
+            if held is not None or time.monotonic() - since > 1.0:
+                break
         time.sleep(0.02)
     assert job["state"] != "done", "the sequence ended before the kill: make it slower"
     os.kill(farm.workers[0].pid, signal.SIGKILL)
