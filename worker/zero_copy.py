@@ -28,26 +28,26 @@ import numpy as np
 ALIGN = 128
 
 
-def aligned_empty(shape, dtype) -> np.ndarray:
-    """An uninitialised C-contiguous array whose data starts at an ALIGN-byte boundary."""
+def _aligned(shape, dtype, alloc) -> np.ndarray:
+    """`alloc(n, uint8)` (np.empty or np.zeros) with ALIGN bytes to spare, cut at an ALIGN-byte boundary."""
     dt = np.dtype(dtype)
     shape = (shape,) if np.ndim(shape) == 0 else tuple(int(s) for s in shape)
     nbytes = int(np.prod(shape, dtype=np.int64)) * dt.itemsize
-    raw = np.empty(nbytes + ALIGN, np.uint8)
+    raw = alloc(nbytes + ALIGN, np.uint8)
     at = (-raw.ctypes.data) % ALIGN
     return raw[at : at + nbytes].view(dt).reshape(shape)
+
+
+def aligned_empty(shape, dtype) -> np.ndarray:
+    """An uninitialised C-contiguous array whose data starts at an ALIGN-byte boundary."""
+    return _aligned(shape, dtype, np.empty)
 
 
 def aligned_zeros(shape, dtype) -> np.ndarray:
     """A zeroed C-contiguous array at an ALIGN-byte boundary. Its memory comes zeroed from the
     system (calloc: fresh pages for a large array), so pages that are never written take no
     RAM: a flat-shaded mesh's shading-normal rows stay zeros the device only reads."""
-    dt = np.dtype(dtype)
-    shape = (shape,) if np.ndim(shape) == 0 else tuple(int(s) for s in shape)
-    nbytes = int(np.prod(shape, dtype=np.int64)) * dt.itemsize
-    raw = np.zeros(nbytes + ALIGN, np.uint8)
-    at = (-raw.ctypes.data) % ALIGN
-    return raw[at : at + nbytes].view(dt).reshape(shape)
+    return _aligned(shape, dtype, np.zeros)
 
 
 def is_aligned(array: np.ndarray) -> bool:
