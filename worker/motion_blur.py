@@ -33,7 +33,7 @@ import numpy as np
 from service.scene import Scene, SceneError
 from service.scene.camera import Camera
 from service.scene.shapes import Sphere
-from service.scene.timeline import motion_problem, scene_at_time, shutter_open, targets_of, track_values
+from service.scene.timeline import camera_sweep_problem, motion_problem, scene_at_time, shutter_open, targets_of, track_values
 from service.settings import get_settings
 
 from .bvh.ellipsoids import MovingSpheres
@@ -283,32 +283,101 @@ def _affine(m: np.ndarray, p: np.ndarray) -> np.ndarray:
     return p[:, 0:1] * m[:3, 0] + p[:, 1:2] * m[:3, 1] + p[:, 2:3] * m[:3, 2] + m[:3, 3]
 
 
-def _camera_end(cam: Camera, aspect: float) -> dict[str, np.ndarray]:
-    """One end's look-at inputs (kernels/camera/camera_motion.cl): eye (w: the vertical half-angle, or an
-    orthographic film's half height), target (w: aperture radius), up hint (w: focus distance)."""
+def _camera_inputs(cam: Camera, aspect: float) -> np.ndarray:
+    """One key's look-at inputs (kernels/camera/camera_motion.cl), (3, 4) float64: the eye (w: the vertical
+    half-angle, or an orthographic film's half height), the target (w: aperture radius), the up hint (w: focus
+    distance)."""
     view = 0.5 * cam.film_size(aspect)[1] if cam.type == "orthographic" else float(np.arctan(cam.tan_half_fov(aspect)))
     thin = cam.type == "thin_lens"
     aperture, focus = (float(cam.aperture_radius or 0.0), cam.focus_depth()) if thin else (0.0, 0.0)
-    return {
-        "eye": np.array([*cam.eye, view], np.float32),
-        "target": np.array([*cam.target, aperture], np.float32),
-        "uphint": np.array([*cam.up, focus], np.float32),
-    }
+    return np.array([[*cam.eye, view], [*cam.target, aperture], [*cam.up, focus]], np.float64)
+
+
+def _cameras_at(scene: Scene, u: np.ndarray) -> list[Camera] | None:
+    """The camera at the fractions ``u`` of the shutter from its own tracks (the rest of the scene is not
+    evaluated), each re-validated by its model; None where the scene has no camera track or one of these
+    cameras is not valid (the contract checks the shutter's ends, not the times in between)."""
+    assert scene.animation is not None
+    targets, _ = targets_of(scene)
+    tracks = [(t, tg.field) for t, tg in zip(scene.animation.tracks, targets, strict=True) if tg.owner == ("camera",)]
+    if not tracks:
+        return None
+    ts = _shutter_times(scene, u)
+    values = [track_values(track, ts) for track, _ in tracks]
+    cam = scene.camera
+    base = {name: getattr(cam, name) for name in type(cam).model_fields}
+    out = []
+    for j in range(len(ts)):
+        try:
+            out.append(type(cam).model_validate({**base, **{field: v[j] for (_, field), v in zip(tracks, values, strict=True)}}))
+        except ValueError:
+            return None
+    return out
+
+
+def camera_steps(scene: Scene, rows: np.ndarray) -> int:
+    """The camera's number of keys K over the shutter: ``camera.shutter.steps`` if set, else the fewest
+    (2..AUTO_MAX_STEPS) for which the chords of its look-at inputs between keys stay within CHORD_TOLERANCE
+    radians of their path, from ``rows`` (its inputs at PROBE_INTERVALS + 1 even times, `_camera_inputs`).
+    The chord of a path p(u) over a key interval h is off by at most h² max|p''| / 8, so K - 1 = ceil(sqrt(B / (8
+    tol))), with B the largest second difference, as an angle seen from the eye: of the gaze (target - eye) and
+    of the eye itself over the distance to the target, of the up hint over its length, of the field of view's
+    half-angle (an orthographic film's half height: relative), of the focus distance (relative) and the aperture
+    over the focus distance. A camera moving on straight lines (any linear track): B = 0, K = 2; a pan of θ
+    radians over the shutter: B = θ², about 11 θ + 1 keys (60°: 13), as the shapes' turns."""
+    shutter = scene.camera.shutter
+    if shutter is not None and shutter.steps:
+        return int(shutter.steps)
+
+    def bend(x: np.ndarray) -> np.ndarray:
+        d2 = (x[2:] - 2 * x[1:-1] + x[:-2]) * PROBE_INTERVALS**2
+        return np.linalg.norm(d2, axis=1) if d2.ndim > 1 else np.abs(d2)
+
+    eye, view, target, aperture, hint, focus = rows[:, 0, :3], rows[:, 0, 3], rows[:, 1, :3], rows[:, 1, 3], rows[:, 2, :3], rows[:, 2, 3]
+    distance = float(np.linalg.norm(target - eye, axis=1).min())
+    tiny = 1e-12
+    angles = [
+        bend(target - eye).max() / max(distance, tiny),
+        bend(eye).max() / max(distance, tiny),
+        bend(hint).max() / max(float(np.linalg.norm(hint, axis=1).min()), tiny),
+        bend(view).max() / (max(float(view.min()), tiny) if scene.camera.type == "orthographic" else 1.0),
+    ]
+    if focus.min() > 0:
+        angles += [bend(focus).max() / float(focus.min()), bend(aperture).max() / float(focus.min())]
+    need = max(angles)
+    k = int(np.ceil(np.sqrt(need / (8 * CHORD_TOLERANCE)) - 1e-9)) + 1 if need > 0 else 2
+    return int(min(max(k, 2), AUTO_MAX_STEPS))
 
 
 def camera_motion(scene: Scene, ends: Ends | Literal[False] = False) -> dict:
-    """The camera's motion over the open shutter (CAMERA_PARAMS' cam_moving and its ends, by name without the
-    ``cam_`` prefix): moving 0 and zero vectors when the shutter is closed or the camera holds still, so a
-    still camera runs the kernels' static camera path. ``ends``: `shutter_steps(scene)` if already evaluated (the
-    camera takes its two ends)."""
-    zero = np.zeros(4, np.float32)
-    still = {"moving": np.int32(0), **{f"{v}{end}": zero for end in "01" for v in ("eye", "target", "uphint")}}
+    """The camera's motion over the open shutter (CAMERA_PARAMS' cam_moving and cam_keys, without the ``cam_``
+    prefix): ``moving`` its number of keys K (0 when the shutter is closed or the camera holds still, so that a
+    still camera runs the kernels' static camera path) and ``keys`` (3 K, 4) float32, its look-at inputs at the
+    times i / (K - 1) of the shutter (`_camera_inputs`; K from `camera_steps`). The first and last keys are the
+    shutter's ends as the evaluated scene gives them (``ends``: `shutter_steps(scene)` if already evaluated).
+    A camera is still when its inputs are the same at every probe time over the shutter (a swing out and back
+    moves). Where a key in between is not a valid camera, or the chord between two keys passes through a
+    degenerate one (`timeline.camera_sweep_problem`), the camera takes the two ends only: the chord the contract
+    checked."""
+    still = {"moving": np.int32(0), "keys": np.zeros((1, 4), np.float32)}
     both = _ends(scene, ends)
     if both is None:
         return still
-    c0, c1 = both.ends[0].camera, both.ends[1].camera
-    if c0.model_dump(exclude={"shutter"}) == c1.model_dump(exclude={"shutter"}):
-        return still
     aspect = scene.film.width / scene.film.height
-    inputs = {f"{v}{end}": x for end, cam in (("0", c0), ("1", c1)) for v, x in _camera_end(cam, aspect).items()}
-    return {"moving": np.int32(1), **inputs}
+    c0, c1 = both.ends[0].camera, both.ends[1].camera
+    probes = _cameras_at(scene, np.linspace(0.0, 1.0, PROBE_INTERVALS + 1))
+    if probes is None:  # no camera track, or a probe that is not a camera: the ends decide
+        if c0.model_dump(exclude={"shutter"}) == c1.model_dump(exclude={"shutter"}):
+            return still
+        cameras = [c0, c1]
+    else:
+        rows = np.stack([_camera_inputs(c, aspect) for c in probes])
+        if np.all(rows == rows[0]) and c0.model_dump(exclude={"shutter"}) == c1.model_dump(exclude={"shutter"}):
+            return still
+        k = camera_steps(scene, rows)
+        middle = _cameras_at(scene, np.linspace(0.0, 1.0, k)[1:-1]) if k > 2 else []
+        cameras = [c0, *middle, c1] if middle is not None else [c0, c1]
+        if any(camera_sweep_problem(a, b) for a, b in zip(cameras, cameras[1:], strict=False)):
+            cameras = [c0, c1]
+    keys = np.concatenate([_camera_inputs(c, aspect) for c in cameras]).astype(np.float32)
+    return {"moving": np.int32(len(cameras)), "keys": keys}

@@ -85,12 +85,13 @@ CAMERA_PARAMS = Params(
         Param("film_h", "int"),
         Param("cam_type", "int"),  # a CAMERA_* code (kernels/layout/cameras.py)
         Param("cam_lens", "float4"),  # thin lens: (aperture radius, focus distance, 0, 0)
-        # a camera that moves while the shutter is open (kernels/camera/camera_motion.cl; 0: it does not and
-        # the six vectors are unused): at the shutter's open (0) and close (1), the eye (w: the vertical
-        # half-angle in radians, or an orthographic film's half height), the target (w: aperture radius)
-        # and the up hint (w: focus distance)
+        # a camera that moves while the shutter is open (kernels/camera/camera_motion.cl): cam_moving is its
+        # number of keys K >= 2 over the shutter (0: it holds still, and cam_keys is unused); cam_keys has 3
+        # rows per key, at the times i / (K - 1) of the shutter: the eye (w: the vertical half-angle in
+        # radians, or an orthographic film's half height), the target (w: aperture radius) and the up hint
+        # (w: focus distance)
         Param("cam_moving", "int"),
-        *(Param(f"cam_{v}{end}", "float4") for end in "01" for v in ("eye", "target", "uphint")),
+        Param("cam_keys", "__global const float4* restrict"),
     ),
 )
 

@@ -44,7 +44,7 @@ class BidirectionalTracer:
         self.max_depth = integ.max_depth
         program = device.program(kernels.source("integrators/bdpt.cl", f"#define BDPT_MAX_DEPTH {self.max_depth}\n"), BUILD_OPTIONS)
         self.kernel = cl.Kernel(program, "bdpt_trace")
-        self.fixed_args = [*geometry_args, *scene_args, *camera_args(camera, scene.film)]
+        self.fixed_args = [*geometry_args, *scene_args, *camera_args(camera, scene.film, device.ctx)]
         s, t = integ.strategy if integ.strategy is not None else (-1, -1)
         self.settings_args = [np.uint32(integ.seed), np.int32(self.max_depth), np.int32(s), np.int32(t)]
         self.light_film = LightFilm(scene.film)

@@ -7,14 +7,20 @@ import numpy as np
 
 from kernels.layout.kernel_args import CAMERA_PARAMS, TILE_PARAMS
 
+from ..zero_copy import read_only_buffer
+
 N_TILE_ARGS = len(TILE_PARAMS.params)
 
 
-def camera_args(camera: dict, film) -> list:
-    """CAMERA_PARAMS of worker.scene_compile.camera_vectors' ``camera`` and the film."""
+def camera_args(camera: dict, film, ctx) -> list:
+    """CAMERA_PARAMS of worker.scene_compile.camera_vectors' ``camera`` and the film; the moving camera's keys
+    (worker.motion_blur.camera_motion: a few float4 rows) in a buffer of context ``ctx`` (over the rows
+    themselves: worker/zero_copy.py)."""
     values = {f"cam_{k}": camera[k] for k in ("origin", "right", "up", "forward", "lens")}
     values["cam_type"] = np.int32(camera["type"])
-    values.update({f"cam_{k}": v for k, v in camera["motion"].items()})  # worker.motion_blur.camera_motion
+    motion = camera["motion"]
+    values["cam_moving"] = motion["moving"]
+    values["cam_keys"] = read_only_buffer(ctx, motion["keys"], np.float32)
     return CAMERA_PARAMS.bind({**values, "film_w": np.int32(film.width), "film_h": np.int32(film.height)})
 
 

@@ -97,7 +97,7 @@ class PathTracer:
         self.fixed_args = [
             *geometry_args,
             *scene_args,
-            *camera_args(camera, film),
+            *camera_args(camera, film, device.ctx),
         ]
         self.settings_args = PATH_SETTINGS_PARAMS.bind(
             {

@@ -135,7 +135,7 @@ class PhotonGatherer:
         self.fixed_args = [
             *geometry_args,
             *scene_args,
-            *camera_args(camera, film),
+            *camera_args(camera, film, device.ctx),
         ]
         integ = self.integ
         self.r1 = integ.radius if integ.radius is not None else default_radius(bounds)

@@ -151,7 +151,7 @@ class VolumeCompositor:
         self.fixed_args = [
             *geometry_args,
             *scene_args,
-            *camera_args(camera, film),
+            *camera_args(camera, film, device.ctx),
         ]
         self.settings_args = [
             np.uint32(integ.seed),
