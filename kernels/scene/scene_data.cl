@@ -113,6 +113,9 @@ typedef struct {
     lv2 uv;       // texture coordinates: set where flags has PRIM_FLAG_TEXTURED, else 0
     lf uvd;       // (u, v) units per world unit around p (the same lanes)
     lv3 color;    // the interpolated vertex colour where flags has PRIM_FLAG_VERTEX_COLOR, else 1
+#ifdef SCENE_MOTION
+    lf time;      // the ray's time over the shutter (surface_at_time; 0 until it is called)
+#endif
 } Surface;
 
 // The surface of a hit at distance t along o + t d: prim >= 0 a triangle (u, v
@@ -198,6 +201,9 @@ inline Surface surface_at_hit(const SceneData* sd, lv3 o, lv3 d, lf t, lf u, lf 
         }
     }
     s.color = v3_splat(LF(1.0f));
+#ifdef SCENE_MOTION
+    s.time = LF(0.0f);
+#endif
     const li colored = (info.w & PRIM_FLAG_VERTEX_COLOR) != 0;  // triangles only
     if (lany(colored)) {
         // the barycentric blend of the vertices' colours (tri_normals rows named by TRI_UV.colors)
@@ -218,14 +224,16 @@ inline Surface surface_at_hit(const SceneData* sd, lv3 o, lv3 d, lf t, lf u, lf 
 // worker/motion_blur.py motion_table) are interpolated at the time as the vertices are (segment j of K - 1, the
 // steps evenly spaced over the shutter), and cof(L) = [b x c, c x a, a x b] turns the geometric normal into the
 // normal of the triangle the ray hit, and the shading normal likewise (renormalised, in ng's hemisphere).
-// The hit point is o + t d already; (u, v), colours and texture coordinates are per vertex: unchanged.
+// The hit point is o + t d already; (u, v), colours and texture coordinates are per vertex: unchanged. The
+// vertex tangents of normal maps turn with L (motion_turn_tangent, where surface_uv_tangent reads them: the
+// Surface keeps the time).
 inline lv3 motion_turn(lv3 a, lv3 b, lv3 c, lv3 n) {
     return v3_add(v3_add(v3_scale(v3_cross(b, c), n.x), v3_scale(v3_cross(c, a), n.y)), v3_scale(v3_cross(a, b), n.z));
 }
 
-inline void surface_at_time(const SceneData* sd, Surface* s, li prim, lf time) {
-    const li moving = (prim >= 0) & ((s->flags & PRIM_FLAG_MOVING) != 0);
-    if (!lany(moving)) return;
+// The columns a, b, c of a moving triangle's linear map L at `time` (lanes `moving`; the others get the
+// first row's, unused): its motion rows interpolated as its vertices are.
+inline void motion_map_at(const SceneData* sd, li prim, lf time, li moving, lv3* a, lv3* b, lv3* c) {
     const li r = moving ? lf_as_li(gather_f(sd->tri_uvs, (moving ? prim : LI(0)) * TRI_UV_WORDS + TRI_UV_MOTION)) : LI(0);
     const li segs = lf_to_li(gather_f4(sd->tri_normals, r).w);  // K - 1
     const lf x = time * li_to_lf(segs);
@@ -234,11 +242,27 @@ inline void surface_at_time(const SceneData* sd, Surface* s, li prim, lf time) {
     j = j < 0 ? LI(0) : j;
     const lf f = x - li_to_lf(j);
     const li r0 = r + 3 * j, r1 = r0 + 3;
-    const lv3 a = v3_add(gather_f3(sd->tri_normals, r0), v3_scale(v3_sub(gather_f3(sd->tri_normals, r1), gather_f3(sd->tri_normals, r0)), f));
-    const lv3 b = v3_add(gather_f3(sd->tri_normals, r0 + 1),
-                         v3_scale(v3_sub(gather_f3(sd->tri_normals, r1 + 1), gather_f3(sd->tri_normals, r0 + 1)), f));
-    const lv3 c = v3_add(gather_f3(sd->tri_normals, r0 + 2),
-                         v3_scale(v3_sub(gather_f3(sd->tri_normals, r1 + 2), gather_f3(sd->tri_normals, r0 + 2)), f));
+    *a = v3_add(gather_f3(sd->tri_normals, r0), v3_scale(v3_sub(gather_f3(sd->tri_normals, r1), gather_f3(sd->tri_normals, r0)), f));
+    *b = v3_add(gather_f3(sd->tri_normals, r0 + 1),
+                v3_scale(v3_sub(gather_f3(sd->tri_normals, r1 + 1), gather_f3(sd->tri_normals, r0 + 1)), f));
+    *c = v3_add(gather_f3(sd->tri_normals, r0 + 2),
+                v3_scale(v3_sub(gather_f3(sd->tri_normals, r1 + 2), gather_f3(sd->tri_normals, r0 + 2)), f));
+}
+
+// A vector of the frame's surface (a tangent: it turns with L itself, where a normal turns with cof(L)) at
+// `time`, in the lanes `moving` (scene/surface_maps.cl: surface_uv_tangent turns the vertex tangents so).
+inline lv3 motion_turn_tangent(const SceneData* sd, li prim, lf time, li moving, lv3 t) {
+    lv3 a, b, c;
+    motion_map_at(sd, prim, time, moving, &a, &b, &c);
+    return v3_sel(moving, v3_add(v3_add(v3_scale(a, t.x), v3_scale(b, t.y)), v3_scale(c, t.z)), t);
+}
+
+inline void surface_at_time(const SceneData* sd, Surface* s, li prim, lf time) {
+    s->time = time;
+    const li moving = (prim >= 0) & ((s->flags & PRIM_FLAG_MOVING) != 0);
+    if (!lany(moving)) return;
+    lv3 a, b, c;
+    motion_map_at(sd, prim, time, moving, &a, &b, &c);
     const lv3 ng = v3_normalize(motion_turn(a, b, c, s->ng));
     lv3 ns = v3_normalize(motion_turn(a, b, c, s->ns));
     ns = v3_sel(v3_dot(ns, ng) < 0.0f, v3_neg(ns), ns);

@@ -80,7 +80,12 @@ inline lv3 surface_uv_tangent(const SceneData* sd, const Surface* s, li prim, lf
             const li r = has ? row : LI(0);
             const lv4 t0 = gather_f4(sd->tri_normals, r), t1 = gather_f4(sd->tri_normals, r + 1), t2 = gather_f4(sd->tri_normals, r + 2);
             const lf b0 = 1.0f - u - v;
-            const lv3 tt = v3_add(v3_add(v3_scale(v4_xyz(t0), b0), v3_scale(v4_xyz(t1), u)), v3_scale(v4_xyz(t2), v));
+            lv3 tt = v3_add(v3_add(v3_scale(v4_xyz(t0), b0), v3_scale(v4_xyz(t1), u)), v3_scale(v4_xyz(t2), v));
+#ifdef SCENE_MOTION
+            // a moving triangle's tangents are the frame's: turned to the ray's time (scene_data.cl)
+            const li moving = has & ((s->flags & PRIM_FLAG_MOVING) != 0);
+            if (lany(moving)) tt = motion_turn_tangent(sd, prim, s->time, moving, tt);
+#endif
             t = v3_sel(has, tt, t);
             const lf ws = b0 * t0.w + u * t1.w + v * t2.w;
             w = has ? (ws < 0.0f ? LF(-1.0f) : LF(1.0f)) : w;
