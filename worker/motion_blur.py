@@ -14,8 +14,8 @@ A sample's time comes from its own sampler key (kernels/integrators/path.cl:
 PATH_TIME_DIM), so tiled == untiled holds; everything that does not move is untouched, so a
 static scene renders the same bits with the shutter open or closed, and K = 2 the same
 bits as the two-step motion blur before it. A camera that moves over the shutter gives
-its look-at inputs at the shutter's two ends only (`camera_motion`; kernels/camera/camera_motion.cl):
-the camera stays at two steps (docs/animation.md says why). A triangle shape (mesh,
+its look-at inputs at K keys of its own (`camera_motion`, K from `camera_steps`: its own curvature;
+kernels/camera/camera_motion.cl), 2 for straight-line tracks (the two-step camera's bits). A triangle shape (mesh,
 rectangle, quad, box, any tessellated shape) whose transform differs over the shutter
 moves its triangles rigidly with it: the frame's world triangles are carried to each step
 by the step's transform times the inverse of the frame's (`moving_triangles`). What else
@@ -50,7 +50,7 @@ PROBE_INTERVALS = 32
 @dataclass
 class ShutterSteps:
     """The frame's open shutter as the host evaluates it: ``times`` (K,) the steps' fractions u_i = i / (K - 1) of
-    the shutter; ``ends`` the whole scene at the shutter's open and close (the camera's two steps);
+    the shutter; ``ends`` the whole scene at the shutter's open and close (the camera's first and last keys);
     ``matrices`` {shape index: (K, 4, 4) its matrix at each step} for every shape that moves."""
 
     times: np.ndarray

@@ -26,7 +26,7 @@
 #define CAMERA_LENS_DIM 0x7fff0000u
 
 // The camera of a kernel's CAMERA_PARAMS: Camera cam = CAMERA_OF_PARAMS(); (a moving camera's
-// ends, cam_moving and the rest, are camera/camera_motion.cl's)
+// keys, cam_moving and cam_keys, are camera/camera_motion.cl's)
 #define CAMERA_OF_PARAMS() camera_of(cam_origin, cam_right, cam_up, cam_forward, film_w, film_h, cam_type, cam_lens)
 inline Camera camera_of(float4 origin, float4 right, float4 up, float4 forward, int w, int h, int type, float4 lens) {
     Camera c = camera_make(origin, right, up, forward, w, h);
