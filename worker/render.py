@@ -99,17 +99,20 @@ class SceneRenderer:
         # The BVH builds (in C, without the GIL, on its own threads) from the moment the
         # geometry is in world space (compile_scene's on_geometry), while this thread makes the
         # shading data and uploads the scene buffers. The resident geometry carries the alpha
-        # masks (they follow the materials), the ellipsoids' and moving spheres' records too: a
-        # frame with any makes its own.
+        # masks (they follow the materials), the ellipsoids', moving spheres' and disks' records too: a
+        # frame with any makes its own. Moving triangles' segments (an open shutter) are refit
+        # (worker/bvh/refit.py: their boxes and records again), keyed by their motion as well.
         pool = ThreadPoolExecutor(1, thread_name_prefix="clfarm-bvh")
         started: dict = {}
 
         def start_geometry(g: GeometryInput) -> None:
             step("bvh", 1, len(PREPARE_STEPS))
             cache = geometry_cache
-            if g.alpha_masks.size or len(g.ellipsoids) or len(g.moving_spheres) or len(g.moving_triangles) or len(g.disks):  # (records)
+            if g.alpha_masks.size or len(g.ellipsoids) or len(g.moving_spheres) or len(g.disks):  # (records)
                 cache = None
             key = geometry_key(g.triangles, g.spheres, g.parallelograms) if cache is not None else ""
+            if key and len(g.moving_triangles):
+                key += "+motion:" + g.moving_triangles.content_key()
             cached = cache.lookup(key) if cache is not None else None
             started.update(cache=cache, key=key, cached=cached)
             if cached is None:
@@ -130,12 +133,12 @@ class SceneRenderer:
                     started["build"] = pool.submit(build)
                     return
                 # a sequence's frame: refit a resident tree of the same primitives, or build (and keep) one
-                topology = started["topology"] = topology_key(g.triangles, g.spheres, g.parallelograms)
+                topology = started["topology"] = topology_key(g.triangles, g.spheres, g.parallelograms, g.moving_triangles)
                 source = cache.latest(lambda item: item.topology == topology) if refit_available else None
                 if source is None:
                     started["build"] = pool.submit(resident_geometry.built, build)
                 else:
-                    refit = resident_geometry.refit_or_build
+                    refit = functools.partial(resident_geometry.refit_or_build, moving_triangles=g.moving_triangles)
                     started["build"] = pool.submit(refit, source, g.triangles, g.spheres, g.parallelograms, cache.max_sah_ratio, build)
 
         def geometry_ready(sb: SceneBuffers) -> None:

@@ -12,7 +12,10 @@ what its BVH costs (`SceneRenderer` asks, worker/render.py):
   *built* tree's by ``max_sah_ratio`` (setting ``bvh_refit_max_sah_ratio``): the
   shapes moved so far that the old splits no longer fit, and the frame builds;
 * **built**: anything else (the first frame, a topology that changed, a frame
-  with record lanes: ellipsoids, moving or alpha-masked primitives, disks).
+  with record lanes other than moving triangles': ellipsoids, moving spheres,
+  alpha-masked primitives, disks). A frame whose triangles move while the shutter
+  is open refits too: its topology includes which triangles move and the time
+  steps, and the refit writes their segments' boxes and records again.
 
 A refit tree is uploaded whole on a CPU device (the buffers are over the host
 arrays, worker/zero_copy.py: nothing is copied at all); on a device with memory
@@ -33,6 +36,8 @@ import numpy as np
 
 from kernels.layout.kernel_args import GEOMETRY_PARAMS
 
+from .bvh.build import SphereTreeInput, sphere_tree_input
+from .bvh.moving_triangles import MovingTriangles
 from .bvh.refit import AVAILABLE as refit_available
 from .bvh.refit import Refitted, refit_bvh, sah_cost
 from .geometry import DeviceGeometry, GeometryArgs, GeometryBuffers
@@ -85,16 +90,19 @@ def refit_or_build(
     parallelograms: np.ndarray,
     max_sah_ratio: float,
     build: Callable[[], GeometryBuffers],
+    moving_triangles: MovingTriangles | None = None,
 ) -> PreparedGeometry:
     """``source``'s tree refit to this geometry (of the same topology), or a build when the refit
     tree's SAH cost is above ``max_sah_ratio`` times the last built tree's (or the tree cannot be
-    refit: a ValueError of the refit, logged)."""
+    refit: a ValueError of the refit, logged). ``moving_triangles``: the frame's triangles that move
+    while the shutter is open (their segments' boxes and records are the builder's of this frame)."""
     t0 = time.perf_counter()
     bvh = source.geometry.bvh
     try:
         nodes = host_array(source.device.nodes)
         prims = host_array(source.device.prims)
-        r = refit_bvh(nodes, prims, source.device.root, bvh.packet_width, triangles, spheres, stats=bvh.stats)
+        lanes = _moving_lanes(triangles, spheres, parallelograms, moving_triangles)
+        r = refit_bvh(nodes, prims, source.device.root, bvh.packet_width, triangles, spheres, stats=bvh.stats, lanes=lanes)
     except ValueError as e:
         log.warning("BVH refit refused (%s): building it", e)
         return built(build, t0)
@@ -119,6 +127,16 @@ def refit_or_build(
         source=source,
         refits=source.refits + 1,
     )
+
+
+def _moving_lanes(triangles, spheres, parallelograms, moving: MovingTriangles | None) -> SphereTreeInput | None:
+    """The builder's sphere-tree input of a frame with moving triangles (None without: no record lanes)."""
+    if moving is None or not len(moving):
+        return None
+    tris = np.asarray(triangles, np.float32).reshape(-1, 3, 3)
+    sph = np.asarray(spheres, np.float32).reshape(-1, 4)
+    pairs = np.ascontiguousarray(np.asarray(parallelograms).reshape(-1, 2), np.int32)
+    return sphere_tree_input(tris, sph, pairs if len(pairs) else None, None, None, moving, None)
 
 
 def host_array(buf) -> np.ndarray:

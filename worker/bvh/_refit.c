@@ -2,11 +2,17 @@
  * clfarm BVH refit: a tree that _build.c wrote, moved to new vertex positions without
  * building it again (worker/bvh/refit.py is the manual).
  *
- *   refit(nodes, prims, root, packet_width, triangles, spheres, nodes_out, prims_out)
- *     nodes, prims:   the source tree's float32 buffers (read only)
+ *   refit(nodes, prims, root, packet_width, triangles, spheres, nodes_out, prims_out, sphere_boxes=None)
+ *     nodes, prims:   the source tree's float32 buffers (read only; prims: its packets, without the
+ *                     record words a tree with record lanes has after them)
  *     triangles:      float32, n*9 values: the new frame's triangles, same count and order
  *     spheres:        float32, m*4 values: the new frame's spheres (cx cy cz r), same count and order
  *     nodes_out, prims_out: writable float32 buffers of the sources' sizes
+ *     sphere_boxes:   None, or float32 m*6 (lo xyz, hi xyz): the builder's boxes of the sphere tree's
+ *                     primitives; given, a record lane (ellipsoid, moving sphere or triangle segment,
+ *                     disk) keeps its lane words and takes its box from them (its record, after the
+ *                     packets, is the caller's to write: worker/bvh/refit.py); without them a record
+ *                     lane is refused
  *   The node order, the child references, the leaf codes and the primitive order within
  *   every leaf are the source's; every lane's primitive data (triangle v0 e1 e2,
  *   parallelogram p0 e1 e2 dk, sphere centre, radius, tolerance base) is computed again
@@ -24,7 +30,7 @@
  *
  * One pass over the nodes and one over the lanes, on the calling thread, without the GIL.
  * The tree is checked as it is read (child references, leaf codes, primitive ids in
- * range; no record lanes): a tree that is not the builder's is a ValueError, not a fault.
+ * range; record lanes only with their boxes): a tree that is not the builder's is a ValueError, not a fault.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -85,6 +91,7 @@ typedef struct {
     int W;
     const float *tris, *sph;
     int64_t nt, ns;
+    const float *boxes;         /* ns*6 or NULL: the sphere tree's primitive boxes (record lanes) */
     uint8_t *dirty;             /* per 2W-float unit of prims */
     int64_t leaves, lanes, packets_changed;
     const char *error;
@@ -96,8 +103,16 @@ static void refit_lane(Refit *R, int kind, float *pk, int l, Box *box) {
     const int W = R->W;
     if (kind == LEAF_SPH) {
         int32_t id = as_i32(pk[SPH_ID_ROW * W + l]);
+        if (pk[SPH_RADIUS_ROW * W + l] < 0.0f && !R->boxes) { R->error = "a record lane (ellipsoid, moving or disk primitive)"; return; }
         if (id < 0 || id >= R->ns) { R->error = "a sphere id out of range"; return; }
-        if (pk[SPH_RADIUS_ROW * W + l] < 0.0f) { R->error = "a record lane (ellipsoid, moving or disk primitive)"; return; }
+        if (pk[SPH_RADIUS_ROW * W + l] < 0.0f) {
+            const float *b = R->boxes + (int64_t)id * 6; /* its lane words (the record's offset) stay */
+            for (int a = 0; a < 3; a++) {
+                if (b[a] < box->lo[a]) box->lo[a] = b[a];
+                if (b[3 + a] > box->hi[a]) box->hi[a] = b[3 + a];
+            }
+            return;
+        }
         const float *s = R->sph + (int64_t)id * 4;
         float r = fabsf(s[3]);
         lane_sphere(pk, W, l, s);
@@ -163,19 +178,25 @@ static PyObject *spans(const uint8_t *flag, int64_t n, int64_t unit) {
 }
 
 static PyObject *py_refit(PyObject *self, PyObject *args, PyObject *kw) {
-    static char *kwlist[] = {"nodes", "prims", "root", "packet_width", "triangles", "spheres", "nodes_out", "prims_out", NULL};
-    PyObject *obj[6];
+    static char *kwlist[] = {"nodes", "prims", "root", "packet_width", "triangles", "spheres", "nodes_out", "prims_out", "sphere_boxes", NULL};
+    PyObject *obj[7] = {NULL};
     int root, width;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "OOiiOOOO", kwlist, &obj[0], &obj[1], &root, &width, &obj[2], &obj[3], &obj[4], &obj[5]))
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "OOiiOOOO|O", kwlist, &obj[0], &obj[1], &root, &width, &obj[2], &obj[3], &obj[4], &obj[5],
+                                     &obj[6]))
         return NULL;
     if (width != 4 && width != 8) return PyErr_Format(PyExc_ValueError, "packet_width must be 4 or 8");
-    static const char *names[6] = {"nodes", "prims", "triangles", "spheres", "nodes_out", "prims_out"};
-    Py_buffer v[6];
+    static const char *names[7] = {"nodes", "prims", "triangles", "spheres", "nodes_out", "prims_out", "sphere_boxes"};
+    const int n_obj = obj[6] != NULL && obj[6] != Py_None ? 7 : 6;
+    Py_buffer v[7];
     int got = 0;
-    for (; got < 6; got++)
-        if (get_float_buffer(obj[got], &v[got], names[got], got >= 4) < 0) break;
+    for (; got < n_obj; got++)
+        if (get_float_buffer(obj[got], &v[got], names[got], got == 4 || got == 5) < 0) break;
     PyObject *result = NULL;
-    if (got < 6) goto done;
+    if (got < n_obj) goto done;
+    if (n_obj == 7 && v[6].len != v[3].len / 16 * 24) {
+        PyErr_Format(PyExc_ValueError, "refit: sphere_boxes must hold 6 floats per sphere");
+        goto done;
+    }
     const int64_t nn_f = v[0].len / 4, np_f = v[1].len / 4;
     if (nn_f % NODE_FLOATS || np_f % (2 * width) || v[2].len % 36 || v[3].len % 16) {
         PyErr_Format(PyExc_ValueError, "refit: nodes, prims, triangles or spheres are not whole records");
@@ -197,6 +218,7 @@ static PyObject *py_refit(PyObject *self, PyObject *args, PyObject *kw) {
     R.sph = (const float *)v[3].buf;
     R.nt = v[2].len / 36;
     R.ns = v[3].len / 16;
+    R.boxes = n_obj == 7 ? (const float *)v[6].buf : NULL;
     if (root >= 0 && root >= R.n_nodes) {
         PyErr_Format(PyExc_ValueError, "refit: the root is not a node of the tree");
         goto done;
@@ -306,7 +328,7 @@ static PyObject *py_sah_cost(PyObject *self, PyObject *args, PyObject *kw) {
 
 static PyMethodDef methods[] = {
     {"refit", (PyCFunction)(void (*)(void))py_refit, METH_VARARGS | METH_KEYWORDS,
-     "refit(nodes, prims, root, packet_width, triangles, spheres, nodes_out, prims_out) -> dict"},
+     "refit(nodes, prims, root, packet_width, triangles, spheres, nodes_out, prims_out, sphere_boxes=None) -> dict"},
     {"sah_cost", (PyCFunction)(void (*)(void))py_sah_cost, METH_VARARGS | METH_KEYWORDS,
      "sah_cost(nodes, root, packet_width, packet_cost=1.0) -> float"},
     {NULL, NULL, 0, NULL},

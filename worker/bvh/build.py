@@ -113,6 +113,58 @@ def _as_f32(a: np.ndarray, shape_tail: tuple[int, ...], what: str) -> np.ndarray
     return a
 
 
+@dataclass
+class SphereTreeInput:
+    """What the builder builds besides the scene's triangles and spheres as they are: ``triangles`` the triangle
+    tree's (the static ones; ``static_ids`` their scene ids, None: all), ``pairs`` its parallelograms renumbered,
+    ``spheres`` the sphere tree's primitives (the scene's spheres, then a bounding sphere per appended record
+    lane), ``boxes`` (m, 6) their boxes or None (the spheres' own), ``records`` the record lanes (ellipsoids,
+    moving spheres and triangles, disks; `mark_ellipsoid_lanes`). A refit of a tree with record lanes takes the
+    new frame's boxes and records from the same function (worker/bvh/refit.py)."""
+
+    triangles: np.ndarray
+    spheres: np.ndarray
+    static_ids: np.ndarray | None
+    pairs: np.ndarray | None
+    boxes: np.ndarray | None
+    records: list
+
+
+def sphere_tree_input(
+    tris: np.ndarray,
+    sph: np.ndarray,
+    pairs: np.ndarray | None,
+    ellipsoids: Ellipsoids | None,
+    moving_spheres: MovingSpheres | None,
+    moving_triangles: MovingTriangles | None,
+    disks: Disks | None,
+) -> SphereTreeInput:
+    """The builder's input of `build_bvh`'s (checked) triangles, spheres and pairs and its special primitives."""
+    specials = [x for x in (ellipsoids, moving_spheres) if x is not None and len(x)]
+    boxes = sphere_boxes(sph, *specials) if specials else None
+    records: list[Ellipsoids | MovingSpheres | RecordLanes] = [*specials]  # the sphere tree's record lanes
+    tree_tris, tree_sph, static_ids, pr = tris, sph, None, pairs
+    # moving triangles and disks: the static triangles in the triangle tree, these in the sphere tree
+    lanes = [x for x in (moving_triangles, disks) if x is not None and len(x)]
+    # the later time segments of moving spheres (worker/motion_blur.py: K time steps): appended record lanes too
+    later = moving_spheres.later_segments() if moving_spheres is not None and len(moving_spheres) else None
+    if lanes or later is not None:
+        leaving = [x.triangle_ids() if isinstance(x, Disks) else np.asarray(x.index, np.int64) for x in lanes]
+        if leaving:
+            static_ids, pr = static_tree_input(len(tris), np.concatenate(leaving), pr)
+            tree_tris = np.ascontiguousarray(tris[static_ids])
+        lane_boxes = [x.boxes() for x in lanes] + ([later[0]] if later is not None else [])
+        lane_records = [x.records() for x in lanes] + ([later[1]] if later is not None else [])
+        tree_sph = np.ascontiguousarray(np.concatenate([sph, *(MovingTriangles.bounding_spheres(b) for b in lane_boxes)]))
+        base = boxes if boxes is not None else sphere_boxes(sph)
+        boxes = np.ascontiguousarray(np.concatenate([base, *(np.concatenate(b, axis=1) for b in lane_boxes)]), np.float32)
+        first = len(sph)
+        for rows in lane_records:
+            records.append(RecordLanes(first + np.arange(len(rows)), rows))
+            first += len(rows)
+    return SphereTreeInput(tree_tris, tree_sph, static_ids, pr, boxes, records)
+
+
 def build_bvh(
     triangles: np.ndarray,
     spheres: np.ndarray | None = None,
@@ -156,28 +208,15 @@ def build_bvh(
         raise ValueError(f"threads must be in 1..{MAX_THREADS}")
     t0 = time.perf_counter()
     ell = ellipsoids if ellipsoids is not None and len(ellipsoids) else None
-    specials = [x for x in (ell, moving_spheres) if x is not None and len(x)]
-    boxes = sphere_boxes(sph, *specials) if specials else None
-    records: list[Ellipsoids | MovingSpheres | RecordLanes] = [*specials]  # the sphere tree's record lanes
-    tree_tris, tree_sph, static_ids = tris, sph, None
-    # moving triangles and disks: the static triangles in the triangle tree, these in the sphere tree
-    lanes = [x for x in (moving_triangles, disks) if x is not None and len(x)]
-    # the later time segments of moving spheres (worker/motion_blur.py: K time steps): appended record lanes too
-    later = moving_spheres.later_segments() if moving_spheres is not None and len(moving_spheres) else None
-    if lanes or later is not None:
-        leaving = [x.triangle_ids() if isinstance(x, Disks) else np.asarray(x.index, np.int64) for x in lanes]
-        if leaving:
-            static_ids, pr = static_tree_input(len(tris), np.concatenate(leaving), pr)
-            tree_tris = np.ascontiguousarray(tris[static_ids])
-        lane_boxes = [x.boxes() for x in lanes] + ([later[0]] if later is not None else [])
-        lane_records = [x.records() for x in lanes] + ([later[1]] if later is not None else [])
-        tree_sph = np.ascontiguousarray(np.concatenate([sph, *(MovingTriangles.bounding_spheres(b) for b in lane_boxes)]))
-        base = boxes if boxes is not None else sphere_boxes(sph)
-        boxes = np.ascontiguousarray(np.concatenate([base, *(np.concatenate(b, axis=1) for b in lane_boxes)]), np.float32)
-        first = len(sph)
-        for rows in lane_records:
-            records.append(RecordLanes(first + np.arange(len(rows)), rows))
-            first += len(rows)
+    lanes = sphere_tree_input(tris, sph, pr, ell, moving_spheres, moving_triangles, disks)
+    tree_tris, tree_sph, static_ids, pr, boxes, records = (
+        lanes.triangles,
+        lanes.spheres,
+        lanes.static_ids,
+        lanes.pairs,
+        lanes.boxes,
+        lanes.records,
+    )
     out = _build.build(
         tree_tris, tree_sph, packet_width, max_leaf, bins, max_depth, packet_cost, pr, min(small_tree, 8 * packet_width), n_threads, boxes
     )

@@ -183,6 +183,16 @@ class RecordLanes:
         return self.rows
 
 
+def record_words(*specials: Ellipsoids | MovingSpheres | RecordLanes) -> tuple[np.ndarray, np.ndarray]:
+    """(every special's records, one after the other: the words a tree's prims hold after its packets, float32;
+    each record's width) in `mark_ellipsoid_lanes`' order (a refit writes them again: worker/bvh/refit.py)."""
+    parts = [np.asarray(sp.records(), np.float32) for sp in specials]
+    if not parts:
+        return np.zeros(0, np.float32), np.zeros(0, np.int64)
+    widths = np.concatenate([np.full(len(r), r.shape[1], np.int64) for r in parts])
+    return np.concatenate([r.ravel() for r in parts]), widths
+
+
 def mark_ellipsoid_lanes(
     nodes: np.ndarray, prims: np.ndarray, root: int, packet_width: int, *specials: Ellipsoids | MovingSpheres | RecordLanes
 ) -> np.ndarray:
@@ -193,10 +203,8 @@ def mark_ellipsoid_lanes(
     index = np.concatenate([np.asarray(sp.index, np.int64) for sp in specials]) if specials else np.zeros(0, np.int64)
     if not len(index):
         return prims
-    parts = [np.asarray(sp.records(), np.float32) for sp in specials]
-    widths = np.concatenate([np.full(len(r), r.shape[1], np.int64) for r in parts])
+    records, widths = record_words(*specials)
     starts = np.cumsum(widths) - widths  # each record's first word after the tree's packets
-    records = np.concatenate([r.ravel() for r in parts])
     out = np.concatenate([np.asarray(prims, np.float32), records])
     first_record = len(prims)
     slot = np.full(int(index.max()) + 1, -1, np.int64)

@@ -13,6 +13,7 @@ build (``restore_triangle_ids``), so every hit names the scene's triangle as bef
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,6 +46,14 @@ class MovingTriangles:
 
     def __len__(self) -> int:
         return len(self.index)
+
+    def content_key(self) -> str:
+        """A digest of which triangles move, their vertices at every step and
+        the steps' times: with the frame's geometry key, what a resident BVH of this frame is looked up by."""
+        h = hashlib.sha256(np.ascontiguousarray(self.index, np.int64).data.cast("B"))
+        h.update(np.ascontiguousarray(self.steps).data.cast("B"))
+        h.update(np.ascontiguousarray(self.times, np.float64).data.cast("B"))
+        return h.hexdigest()
 
     @property
     def v0(self) -> np.ndarray:

@@ -30,8 +30,16 @@ node test 1, a leaf packet ``packet_cost``, each weighted by its box's area
 relative to the root's); the worker rebuilds when a refit tree's cost exceeds the
 last built tree's by ``bvh_refit_max_sah_ratio`` (worker/resident_geometry.py).
 
-Record lanes (ellipsoids, moving spheres and triangles, disks) are not refit: a
-tree with any is refused (ValueError), and the frames that have them build.
+Record lanes (the sphere tree's ellipsoids, moving spheres, moving triangles'
+segments, disks) are refit when the caller gives the new frame's sphere-tree input
+(``lanes``: worker/bvh/build.py `sphere_tree_input`, the builder's own): each record
+lane keeps its lane words (the offset of its record) and takes its box from the
+builder's boxes of the new frame, and the record words after the packets are
+written again (`record_words`, in the builder's order), so a moving triangle's
+segment has the record and the box a build of the frame would give it. Without
+``lanes`` a tree with record lanes is refused (ValueError). The worker refits the
+frames whose only record lanes are moving triangles' (worker/render.py); the others
+build.
 """
 
 from __future__ import annotations
@@ -43,7 +51,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..zero_copy import aligned_empty
-from .build import BVH, EMPTY_REF, PACKET_COST
+from .build import BVH, EMPTY_REF, PACKET_COST, SphereTreeInput
+from .ellipsoids import record_words
 
 try:
     from . import _refit
@@ -53,15 +62,23 @@ except ImportError:  # not compiled (an old build of the package): every frame b
 AVAILABLE = _refit is not None
 
 
-def topology_key(triangles: np.ndarray, spheres: np.ndarray, parallelograms: np.ndarray) -> str:
+def topology_key(triangles: np.ndarray, spheres: np.ndarray, parallelograms: np.ndarray, moving_triangles=None) -> str:
     """What a refit needs to be the same between two frames: the number of triangles and spheres
-    and the parallelogram pairs (which triangles are intersected as one primitive). Two frames
-    with the same key have trees that fit each other's primitives; their positions may differ."""
+    and the parallelogram pairs (which triangles are intersected as one primitive), and which
+    triangles move while the shutter is open and over how many time steps (``moving_triangles``:
+    worker/bvh/moving_triangles.py MovingTriangles; their segments are the sphere tree's record
+    lanes). Two frames with the same key have trees that fit each other's primitives; their
+    positions may differ."""
     pairs = np.ascontiguousarray(np.asarray(parallelograms).reshape(-1, 2), np.int32)
     h = hashlib.sha256(
         f"triangles {len(np.asarray(triangles).reshape(-1, 9))} spheres {len(np.asarray(spheres).reshape(-1, 4))}\n".encode()
     )
     h.update(pairs.data.cast("B") if pairs.size else b"")
+    if moving_triangles is not None and len(moving_triangles):
+        index = np.ascontiguousarray(moving_triangles.index, np.int64)
+        h.update(f"moving triangles {len(index)} steps {len(moving_triangles.times)}\n".encode())
+        h.update(index.data.cast("B"))
+        h.update(np.ascontiguousarray(moving_triangles.times, np.float64).data.cast("B"))
     return h.hexdigest()
 
 
@@ -88,24 +105,47 @@ def _f32(a, tail: int, what: str) -> np.ndarray:
 
 
 def refit_bvh(
-    nodes: np.ndarray, prims: np.ndarray, root: int, packet_width: int, triangles, spheres, stats: dict | None = None
+    nodes: np.ndarray,
+    prims: np.ndarray,
+    root: int,
+    packet_width: int,
+    triangles,
+    spheres,
+    stats: dict | None = None,
+    lanes: SphereTreeInput | None = None,
 ) -> Refitted:
     """The tree (``nodes``, ``prims``, ``root``: a build's, or a refit's) over ``triangles`` (n, 3, 3)
     and ``spheres`` (m, 4): the same primitives as the tree's, in the same order, at new positions.
-    The output arrays are new (aligned for the device); the sources are not changed. ``stats``:
-    the source's statistics, carried over. ValueError for a tree that is not a builder's (a child
-    reference out of order, a primitive id out of range) or that has record lanes."""
+    ``lanes``: the new frame's sphere-tree input (worker/bvh/build.py `sphere_tree_input`), for a tree
+    with record lanes (its spheres, boxes and records replace ``spheres``). The output arrays are new
+    (aligned for the device); the sources are not changed. ``stats``: the source's statistics, carried
+    over. ValueError for a tree that is not a builder's (a child reference out of order, a primitive id
+    out of range, record words of another size) or that has record lanes and no ``lanes``."""
     if _refit is None:
         raise ValueError("the compiled refit worker/bvh/_refit.c is not built (pip install -e .)")
     t0 = time.perf_counter()
     tris = _f32(triangles, 9, "triangles")
-    sph = _f32(spheres, 4, "spheres")
+    boxes = None
+    words = np.zeros(0, np.float32)
+    if lanes is not None and lanes.boxes is not None:
+        sph = _f32(lanes.spheres, 4, "spheres")
+        boxes = _f32(lanes.boxes, 6, "sphere boxes")
+        words = record_words(*lanes.records)[0]
+    else:
+        sph = _f32(spheres, 4, "spheres")
     src_nodes = np.ascontiguousarray(nodes, np.float32).reshape(-1) if root >= 0 else np.zeros(0, np.float32)
     src_prims = np.ascontiguousarray(prims, np.float32).reshape(-1) if root != EMPTY_REF else np.zeros(0, np.float32)
+    packets = src_prims.size - words.size  # the record words follow the packets
+    if packets < 0 or packets % (2 * packet_width):
+        raise ValueError("refit: the tree's record words are not the new frame's (another set of record lanes)")
     new_nodes = aligned_empty(src_nodes.size, np.float32)
     new_prims = aligned_empty(src_prims.size, np.float32)
-    out = _refit.refit(src_nodes, src_prims, int(root), int(packet_width), tris, sph, new_nodes, new_prims)
+    out = _refit.refit(src_nodes, src_prims[:packets], int(root), int(packet_width), tris, sph, new_nodes, new_prims[:packets], boxes)
     prim_spans = np.frombuffer(out.pop("prim_spans"), np.int64).reshape(-1, 2)
+    if words.size:
+        new_prims[packets:] = words
+        if not np.array_equal(words.view(np.int32), src_prims[packets:].view(np.int32)):
+            prim_spans = np.concatenate([prim_spans, [[packets, src_prims.size]]]).astype(np.int64)
     node_spans = np.frombuffer(out.pop("node_spans"), np.int64).reshape(-1, 2)
     seconds = time.perf_counter() - t0
     out["refit_seconds"] = seconds
