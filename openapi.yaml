@@ -7952,7 +7952,9 @@ components:
           description: 'motion blur''s time steps per frame (2..64): the animation is evaluated at this many evenly spaced
             times over the open shutter and what moves goes linearly between consecutive steps (multi-segment linear motion
             blur; docs/animation.md). Default: chosen per frame, the fewest steps (2 for a linear motion, at most 16) for
-            which every moving shape''s path stays within 1e-3 of its size of the chords (turns, cubic tracks)'
+            which every moving shape''s path stays within 1e-3 of its size of the chords (turns, cubic tracks); the camera
+            chooses its own number of keys the same way (within 1e-3 radians of its look-at path, as seen from the eye); a
+            value given here applies to the shapes and the camera'
           title: Steps
       title: Shutter
       type: object

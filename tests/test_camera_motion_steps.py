@@ -27,9 +27,9 @@ FRAME = 2
 
 def panning(spp: int, degrees: float = 60.0, steps: int | None = None, tile: int = 32, seed: int = 5) -> dict:
     """The camera at the origin turns its gaze about y at a steady ``degrees`` per frame (its target on a circle of
-    radius 4: catmull_rom keys every 1/8 frame, frames 1-3), past three glowing spheres in the dark (no other light: a pixel's value is the time
-    a sphere is seen there, whose only noise is the samples' times and film positions); the shutter
-    [-0.5, 0.5] of frame 2 sees ``degrees`` of the pan, centred on -z."""
+    radius 4: catmull_rom keys every 1/8 frame, frames 1-3), past three glowing spheres in the dark (no other
+    light: a pixel's value is the time a sphere is seen there, whose only noise is the samples' times and film
+    positions); the shutter [-0.5, 0.5] of frame 2 sees ``degrees`` of the pan, centred on -z."""
     shutter: dict = {"open": -0.5, "close": 0.5}
     if steps is not None:
         shutter["steps"] = steps

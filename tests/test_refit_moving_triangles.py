@@ -20,8 +20,8 @@ from tests.bvh_walk import walk_tree
 from worker.bvh.build import ROW_SPH_ID, ROW_SPH_RADIUS, SPH_ROWS, build_bvh, decode_leaf, sphere_tree_input
 from worker.bvh.ellipsoids import record_words
 from worker.bvh.refit import refit_bvh, topology_key
-from worker.scene_compile import compile_scene
 from worker.scene_cache import GeometryCache
+from worker.scene_compile import compile_scene
 
 
 def shutter_sequence(frames: int = 4) -> dict:

@@ -13,8 +13,10 @@ def refit(
     spheres: np.ndarray,
     nodes_out: np.ndarray,
     prims_out: np.ndarray,
+    sphere_boxes: np.ndarray | None = None,
 ) -> dict[str, Any]:
-    """``prim_spans`` and ``node_spans`` (bytes of int64 [start, end) float pairs) and the refit's counters (int)."""
+    """``sphere_boxes``: the builder's boxes of the sphere tree's primitives (record lanes take theirs).
+    ``prim_spans`` and ``node_spans`` (bytes of int64 [start, end) float pairs) and the refit's counters (int)."""
 
 def sah_cost(nodes: np.ndarray, root: int, packet_width: int, packet_cost: float = 1.0) -> float:
     """The tree's SAH cost relative to its root box (node test 1, leaf packet ``packet_cost``)."""
