@@ -6,6 +6,7 @@ worker/bvh/_refit.c: sphere_boxes, worker/resident_geometry.py, worker/render.py
   every segment's leaf box holds it at both of its steps; without the frame's lanes it is refused.
 * A 4-frame sequence with the shutter open (a mesh sliding and turning: K time steps a frame) refits frames
   2-4, and every frame is the still rebuilt from scratch, bit for bit.
+* The patched upload of such a refit (a device with memory of its own) writes the record words too.
 """
 
 from __future__ import annotations
@@ -121,3 +122,38 @@ def test_a_shutter_open_sequence_refits_and_every_frame_is_the_rebuilt_still_bit
     # the blur is there: the same frame with the shutter closed differs
     closed = validate_scene(moving_mesh_sequence(frames=4))
     assert not np.array_equal(images[1], still(closed, 2).rgba)
+
+
+def test_a_moving_triangle_refit_patches_its_records_on_a_device_with_memory_of_its_own():
+    """The patched upload (forced: PoCL is a CPU device) of a refit with moving-triangle segments: the changed
+    ranges include the record words after the packets, and the device's buffers are the refit tree's."""
+    import pyopencl as cl
+    from geometry_kernels import device
+
+    from worker.geometry import GeometryBuffers
+    from worker.resident_geometry import PreparedGeometry, ResidentGeometry, upload
+
+    dev = device()
+    scene = validate_scene(shutter_sequence())
+    f2, f3 = frame_input(scene, 2), frame_input(scene, 3)
+    pairs = np.zeros((0, 2), np.int32) if f2[2] is None else f2[2]
+    geo = GeometryBuffers.build(f2[0], f2[1], parallelograms=pairs, moving_triangles=f2[3])
+    src = geo.bvh
+    src_nodes, src_prims, root = src.nodes.copy(), src.prims.copy(), src.root
+    source = ResidentGeometry(geo, geo.upload(dev, drop_host=True), "t", 1.0, 1.0)
+    lanes = sphere_tree_input(f3[0], f3[1], f3[2], None, None, f3[3], None)
+    r = refit_bvh(src_nodes, src_prims, root, src.packet_width, f3[0], f3[1], lanes=lanes)
+    words = record_words(*lanes.records)[0]
+    assert r.prim_spans[-1].tolist() == [src_prims.size - words.size, src_prims.size]  # the records changed
+    prepared = PreparedGeometry(GeometryBuffers.from_bvh(r.bvh, f3[0], f3[1], pairs), r, 1.0, 1.0, 0.0, source)
+    want_nodes, want_prims = r.bvh.nodes.copy(), r.bvh.prims.copy()
+    patched = upload(prepared, dev, patch=True)
+
+    def read(buf, n):
+        out = np.empty(n, np.float32)
+        cl.enqueue_copy(dev.queue, out, buf)
+        return out
+
+    assert read(patched.nodes, want_nodes.size).tobytes() == want_nodes.tobytes()
+    assert read(patched.prims, want_prims.size).tobytes() == want_prims.tobytes()
+    assert read(source.device.prims, src_prims.size).tobytes() == src_prims.tobytes(), "the previous frame's tree is kept"
