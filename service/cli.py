@@ -787,20 +787,16 @@ def up(
 
 
 # -- render -----------------------------------------------------------------------------
-def _render_in_process(settings: Settings, scene_path: Path, data: dict, output: Path, preview: Path | None, allow_outside: bool) -> None:
-    from . import __version__
-    from .imaging.exr import write_frame
-    from .imaging.preview import write_png
-    from .scene import tile_grid, validate_scene
-
-    scene = validate_scene(data, settings.limits)
+def _render_in_process(settings: Settings, scene_path: Path, scene, output: Path, preview: Path | None, allow_outside: bool) -> None:
+    """``scene``: the validated Scene, its named files checked (`_render`)."""
     from worker.assets import AssetSource
     from worker.bvh_sharing import DirectoryBvhShare
     from worker.render import render_frame
 
-    from .scene_files import check_named_files
-
-    check_named_files(scene, scene_path.parent, allow_outside=allow_outside)
+    from . import __version__
+    from .imaging.exr import write_frame
+    from .imaging.preview import write_png
+    from .scene import tile_grid
 
     total = len(tile_grid(scene.film))
     with Progress(
@@ -815,6 +811,7 @@ def _render_in_process(settings: Settings, scene_path: Path, data: dict, output:
     if preview:
         write_png(preview, image)
     console.print(f"wrote {output} in {seconds:.2f} s")
+    _exit_at_once.armed = True
 
 
 def _render_on_farm(
@@ -884,9 +881,10 @@ def _render(
     data = apply_overrides(load_scene_file(scene), spp)
     data = frame_document(data, frame, settings.limits)  # frame K as a still scene; every path below renders stills
     # A bad scene, or a file it names that is missing or outside its folder, fails here, before any farm starts.
-    check_named_files(validate_scene(data, settings.limits), scene.parent, allow_outside=allow_outside)
+    validated = validate_scene(data, settings.limits)
+    check_named_files(validated, scene.parent, allow_outside=allow_outside)
     if in_process:
-        _render_in_process(settings, scene, data, output, preview, allow_outside)
+        _render_in_process(settings, scene, validated, output, preview, allow_outside)
         return
     if settings.url:
         raise typer.Exit(_render_on_farm(settings, settings.url, scene, data, output, preview, allow_outside))
@@ -910,8 +908,39 @@ def _render(
 app.command(name="denoise")(denoise_command)  # clfarm denoise IN.exr -o OUT.exr (service/cli_denoise.py)
 
 
+class _ExitAtOnce:
+    """Set once ``render --in-process`` has written its image: the process then ends without the
+    interpreter's teardown (freeing the scene's hundreds of MB, the device, every module: ~0.3 s
+    of a 1.3M-triangle render's wall time), once the prepared-BVH store it started has written
+    its file (worker/bvh_sharing.py) and the output streams are flushed."""
+
+    armed = False
+
+    def __call__(self, code: object) -> None:
+        import sys
+        import threading
+
+        for t in threading.enumerate():
+            if t.name.startswith(STORE_THREAD_PREFIX):
+                t.join()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code if isinstance(code, int) else 0 if code is None else 1)
+
+
+_exit_at_once = _ExitAtOnce()
+# the prepared-BVH store's thread (worker.bvh_sharing.STORE_THREAD); not imported: the farm commands never load the worker
+STORE_THREAD_PREFIX = "clfarm-bvh-store"
+
+
 def main() -> None:
-    app()
+    """The `clfarm` entry point (`app` is what tests invoke in-process: it never exits early)."""
+    try:
+        app()
+    except SystemExit as e:
+        if _exit_at_once.armed:
+            _exit_at_once(e.code)
+        raise
 
 
 if __name__ == "__main__":

@@ -36,6 +36,9 @@ from .heap_trim import trim_heap
 from .zero_copy import aligned, read_aligned
 
 log = logging.getLogger("clfarm.worker.bvh")
+# The name of the thread that stores a built BVH: `clfarm render --in-process` waits for it
+# before its quick exit (service/cli.py), so that the next render of the geometry fetches it.
+STORE_THREAD = "clfarm-bvh-store"
 
 
 class BvhShare(Protocol):
@@ -107,7 +110,10 @@ def build_or_fetch(
     # the thread's own reference to the arrays: the upload drops the BVH's (the buffers keep them)
     bvh = dataclasses.replace(geo.bvh)
     threading.Thread(
-        target=_quietly, args=(lambda: share.store(key, prepared.to_parts(bvh)), f"storing prepared BVH {key[:12]}"), daemon=True
+        target=_quietly,
+        args=(lambda: share.store(key, prepared.to_parts(bvh)), f"storing prepared BVH {key[:12]}"),
+        daemon=True,
+        name=STORE_THREAD,
     ).start()
     return geo
 

@@ -31,7 +31,6 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import special
 
 RES = 64  # the table's cosines (Mitsuba's MI_ROUGH_TRANSMITTANCE_RES)
 DISTRIBUTIONS = ("ggx", "beckmann")
@@ -86,6 +85,9 @@ def _concentric_disk(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _visible_slopes(distribution: str, cos_i: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The slopes of a visible normal of the alpha = 1 distribution seen at cos θ = cos_i (Mitsuba's sample_visible_11)."""
     if distribution == "beckmann":
+        # scipy (~0.2 s of imports) only for a Beckmann coat: a render of any other scene never loads it
+        from scipy import special
+
         tan_i = np.sqrt(np.clip(1.0 - cos_i**2, 0.0, None)) / cos_i
         with np.errstate(divide="ignore"):
             cot_i = 1.0 / tan_i  # inf at normal incidence: erf(inf) = 1 and exp(-inf) = 0, as in float32
