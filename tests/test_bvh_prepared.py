@@ -135,3 +135,56 @@ def test_a_deep_chain_is_refused():
     header = {"format": prepared.FORMAT, "builder": prepared.BUILDER_VERSION, "root": 0, "packet_width": 8, "nodes": nodes.size, "prims": 0}
     with pytest.raises(ValueError, match="deeper"):
         prepared.from_bytes(_blob(header, nodes.reshape(-1), np.zeros(0, np.float32)), tris, sph)
+
+
+def _kind_packets(bvh, kind: int) -> list[int]:
+    """The first prims float of every packet of leaves of ``kind`` (0 triangles, 1 spheres, 2 parallelograms)."""
+    from worker.bvh.build import decode_leaf
+
+    leaves = prepared._tree_leaves(bvh.nodes, bvh.root)
+    rows = {0: prepared.TRI_ROWS, 1: prepared.SPH_ROWS, 2: prepared.PAR_ROWS}[kind]
+    out = []
+    for ref in leaves:
+        k, packets, first = decode_leaf(int(ref))
+        if k == kind:
+            out += [(first + p * rows) * bvh.packet_width for p in range(packets)]
+    return out
+
+
+def _verdict(check, blob: bytes, tris, sph) -> str:
+    try:
+        check(blob, tris, sph)
+    except ValueError as e:
+        return str(e)
+    return "accepted"
+
+
+@pytest.mark.skipif(prepared._compiled_check is None, reason="worker/bvh/_refit.c is not built")
+def test_the_compiled_leaf_check_gives_the_numpy_checks_verdicts(built, monkeypatch):
+    """_refit.c's check_leaves against prepared.py's numpy check: the same verdict and message
+    for the good blob, every corruption above, and a flipped bit in each row a lane of each kind
+    (triangle, sphere, parallelogram) is checked by."""
+    tris, sph, pairs, bvh = built
+    header, nodes, prims = _parts(prepared.to_bytes(bvh))
+    blobs = [("good", _blob(header, nodes, prims))]
+    blobs += [(what, _blob(h, n, p)) for what, h, n, p in _corruptions(header, nodes, prims, tris)]
+    w = bvh.packet_width
+    checked_rows = {
+        0: (prepared.ROW_TRI_V0, prepared.ROW_TRI_E1 + 1, prepared.ROW_TRI_E2 + 2, prepared.ROW_TRI_ID),
+        1: (prepared.ROW_SPH_C + 1, prepared.ROW_SPH_RADIUS, prepared.ROW_SPH_ID),
+        2: (prepared.ROW_PAR_P0 + 2, prepared.ROW_PAR_E1, prepared.ROW_PAR_E2 + 1, prepared.ROW_PAR_IDA, prepared.ROW_PAR_IDB),
+    }
+    for kind, rows in checked_rows.items():
+        first = _kind_packets(bvh, kind)
+        assert first, f"the scene has no leaf of kind {kind}"
+        for row in rows:
+            for lane, bit in ((0, 0), (w - 1, 31), (3, 22)):
+                p = prims.copy()
+                p[first[len(first) // 2] + row * w + lane : None][:1].view(np.uint32)[:] ^= np.uint32(1 << bit)
+                blobs.append((f"kind {kind} row {row} lane {lane} bit {bit}", _blob(header, nodes, p)))
+    compiled = [_verdict(prepared.from_bytes, b, tris, sph) for _, b in blobs]
+    monkeypatch.setattr(prepared, "_compiled_check", None)
+    numpy_check = [_verdict(prepared.from_bytes, b, tris, sph) for _, b in blobs]
+    for (what, _), c, n in zip(blobs, compiled, numpy_check, strict=True):
+        assert c == n, f"{what}: compiled {c!r}, numpy {n!r}"
+    assert compiled[0] == "accepted" and compiled.count("accepted") == 1

@@ -22,6 +22,14 @@
  *     The tree's SAH cost in the builder's units: a node test costs 1, a leaf packet
  *     packet_cost, each weighted by its box's surface area relative to the root's.
  *
+ *   check_leaves(leaves, prims, packet_width, triangles, spheres) -> None
+ *     A fetched (untrusted) tree's leaves against this process's geometry, as
+ *     worker/bvh/prepared.py's numpy check does it, in one pass: leaves are the reachable
+ *     leaf references (int32, passed as float32 bits); every leaf's kind known, its packets
+ *     inside prims, every lane's primitive id in range and its rows (triangle v0 e1 e2,
+ *     parallelogram p0 e1 e2, sphere centre and |radius|) equal to the bit to those the
+ *     geometry gives. A failure is a ValueError with the numpy check's message.
+ *
  * One pass over the nodes and one over the lanes, on the calling thread, without the GIL.
  * The tree is checked as it is read (child references, leaf codes, primitive ids in
  * range; no record lanes): a tree that is not the builder's is a ValueError, not a fault.
@@ -304,14 +312,89 @@ static PyObject *py_sah_cost(PyObject *self, PyObject *args, PyObject *kw) {
     return PyFloat_FromDouble(cost);
 }
 
+/* Whether rows row..row+2 of packet pk's lane l hold v[0..2], bit for bit. */
+static inline int same3(const float *pk, int W, int l, int row, const float *v) {
+    for (int a = 0; a < 3; a++)
+        if (as_i32(pk[(row + a) * W + l]) != as_i32(v[a])) return 0;
+    return 1;
+}
+
+/* One lane of a fetched leaf against the geometry (prepared.py's _check_packets): NULL or the error. */
+static const char *check_lane(int kind, const float *pk, int W, int l, const float *tris, int64_t nt, const float *sph, int64_t ns) {
+    static const char *bad_id = "a primitive id is out of range", *other = "its primitives are not this geometry's";
+    float e[3];
+    if (kind == LEAF_TRI) {
+        int32_t id = as_i32(pk[TRI_ID_ROW * W + l]);
+        if (id < 0 || id >= nt) return bad_id;
+        const float *v = tris + (int64_t)id * 9;
+        if (!same3(pk, W, l, TRI_V0_X_ROW, v)) return other;
+        for (int a = 0; a < 3; a++) e[a] = v[3 + a] - v[a];
+        if (!same3(pk, W, l, TRI_E1_X_ROW, e)) return other;
+        for (int a = 0; a < 3; a++) e[a] = v[6 + a] - v[a];
+        return same3(pk, W, l, TRI_E2_X_ROW, e) ? NULL : other;
+    }
+    if (kind == LEAF_PAR) {
+        int32_t ia = as_i32(pk[PAR_IDA_ROW * W + l]), ib = as_i32(pk[PAR_IDB_ROW * W + l]);
+        if (ia < 0 || ia >= nt || ib < 0 || ib >= nt) return bad_id;
+        const float *a = tris + (int64_t)ia * 9, *b = tris + (int64_t)ib * 9;
+        if (!same3(pk, W, l, PAR_P0_X_ROW, a)) return other;
+        for (int k = 0; k < 3; k++) e[k] = a[3 + k] - a[k];
+        if (!same3(pk, W, l, PAR_E1_X_ROW, e)) return other;
+        for (int k = 0; k < 3; k++) e[k] = b[6 + k] - a[k]; /* (b's p3 - a's p0, as the numpy check) */
+        return same3(pk, W, l, PAR_E2_X_ROW, e) ? NULL : other;
+    }
+    int32_t id = as_i32(pk[SPH_ID_ROW * W + l]);
+    if (id < 0 || id >= ns) return bad_id;
+    const float *c = sph + (int64_t)id * 4;
+    if (!same3(pk, W, l, SPH_C_X_ROW, c)) return other;
+    return as_i32(pk[SPH_RADIUS_ROW * W + l]) == as_i32(fabsf(c[3])) ? NULL : other;
+}
+
+static PyObject *py_check_leaves(PyObject *self, PyObject *args, PyObject *kw) {
+    static char *kwlist[] = {"leaves", "prims", "packet_width", "triangles", "spheres", NULL};
+    PyObject *obj[4];
+    int width;
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "OOiOO", kwlist, &obj[0], &obj[1], &width, &obj[2], &obj[3])) return NULL;
+    if (width != 4 && width != 8 && width != 16) return PyErr_Format(PyExc_ValueError, "packet_width must be 4, 8 or 16");
+    static const char *names[4] = {"leaves", "prims", "triangles", "spheres"};
+    Py_buffer v[4];
+    int got = 0;
+    for (; got < 4; got++)
+        if (get_float_buffer(obj[got], &v[got], names[got], 0) < 0) break;
+    const char *error = NULL;
+    if (got == 4) {
+        const float *leaves = (const float *)v[0].buf, *prims = (const float *)v[1].buf;
+        const float *tris = (const float *)v[2].buf, *sph = (const float *)v[3].buf;
+        const int64_t n_leaves = v[0].len / 4, n_prims = v[1].len / 4, nt = v[2].len / 36, ns = v[3].len / 16;
+        Py_BEGIN_ALLOW_THREADS
+        for (int64_t i = 0; i < n_leaves && !error; i++) {
+            int kind, packets;
+            int64_t first;
+            decode_leaf(as_i32(leaves[i]), width, &kind, &packets, &first);
+            if (kind > LEAF_PAR) { error = "a leaf of unknown kind"; break; }
+            const int64_t size = (int64_t)leaf_rows(kind) * width;
+            if (first + packets * size > n_prims) { error = "a leaf reaches past the primitives"; break; }
+            for (int p = 0; p < packets && !error; p++)
+                for (int l = 0; l < width && !error; l++) error = check_lane(kind, prims + first + p * size, width, l, tris, nt, sph, ns);
+        }
+        Py_END_ALLOW_THREADS
+        if (error) PyErr_Format(PyExc_ValueError, "prepared BVH: %s", error);
+    }
+    for (int i = 0; i < got; i++) PyBuffer_Release(&v[i]);
+    if (got < 4 || error) return NULL;
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
     {"refit", (PyCFunction)(void (*)(void))py_refit, METH_VARARGS | METH_KEYWORDS,
      "refit(nodes, prims, root, packet_width, triangles, spheres, nodes_out, prims_out) -> dict"},
     {"sah_cost", (PyCFunction)(void (*)(void))py_sah_cost, METH_VARARGS | METH_KEYWORDS,
      "sah_cost(nodes, root, packet_width, packet_cost=1.0) -> float"},
+    {"check_leaves", (PyCFunction)(void (*)(void))py_check_leaves, METH_VARARGS | METH_KEYWORDS,
+     "check_leaves(leaves, prims, packet_width, triangles, spheres) -> None"},
     {NULL, NULL, 0, NULL},
 };
 
-static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_refit", "BVH refit and SAH cost (C).", -1, methods};
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_refit", "BVH refit, SAH cost and the check of a fetched tree's leaves (C).", -1, methods};
 
 PyMODINIT_FUNC PyInit__refit(void) { return PyModule_Create(&module); }

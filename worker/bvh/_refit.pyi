@@ -18,3 +18,6 @@ def refit(
 
 def sah_cost(nodes: np.ndarray, root: int, packet_width: int, packet_cost: float = 1.0) -> float:
     """The tree's SAH cost relative to its root box (node test 1, leaf packet ``packet_cost``)."""
+
+def check_leaves(leaves: np.ndarray, prims: np.ndarray, packet_width: int, triangles: np.ndarray, spheres: np.ndarray) -> None:
+    """A fetched tree's leaves (int32 references as float32 bits) against the geometry; ValueError "prepared BVH: ..." if off."""

@@ -73,6 +73,11 @@ from .build import (
     WIDE,
 )
 
+try:  # the compiled leaf check (worker/bvh/_refit.c); the numpy one below without it
+    from ._refit import check_leaves as _compiled_check
+except ImportError:  # (not built, or an extension built before it had check_leaves)
+    _compiled_check = None
+
 MAGIC = b"clfarm-bvh\n"
 FORMAT = 1
 # The builder's sources: a change to any of them makes a new key (and old blobs unused).
@@ -200,7 +205,14 @@ def _tree_leaves(nodes: np.ndarray, root: int) -> np.ndarray:
 
 def _check_leaves(leaves: np.ndarray, rows: np.ndarray, tris: np.ndarray, sph: np.ndarray) -> None:
     """Every leaf's packets inside ``rows`` (prims as rows of packet_width lanes), and every
-    lane's primitive equal to this worker's geometry: `_CHECK_LEAVES` leaves at a time."""
+    lane's primitive equal to this worker's geometry. In C where the refit extension is built
+    (worker/bvh/_refit.c check_leaves: one pass without the GIL, ~10x the numpy check's speed,
+    so a fetched 1.3M-triangle BVH is checked in ~0.03 s while the scene buffers are made);
+    else with numpy, `_CHECK_LEAVES` leaves at a time. The same checks, the same messages."""
+    if _compiled_check is not None:
+        leaf_bits = np.ascontiguousarray(leaves, np.int32).view(np.float32)  # (the extension reads float32 buffers)
+        _compiled_check(leaf_bits, np.ascontiguousarray(rows).reshape(-1), rows.shape[1], tris, sph)
+        return
     for at in range(0, len(leaves), _CHECK_LEAVES):
         _check_leaf_chunk(leaves[at : at + _CHECK_LEAVES], rows, tris, sph)
 
