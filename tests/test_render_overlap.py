@@ -63,3 +63,33 @@ def test_the_resident_scene_keeps_no_host_copy_of_the_bvh_and_reports_its_buffer
     render_frame(sc, timings=timings)
     assert timings["device_bytes"] == r.device_bytes()
     assert timings["prepare_seconds"] > 0 and timings["prepare_cpu_seconds"] > 0
+
+
+def test_tiles_are_added_and_reported_in_grid_order_while_the_lanes_render(monkeypatch):
+    """render_frame's progress hears tile 1 of 9 before the last tile is rendered (the last tile
+    waits for it: with the frame assembled only after every lane finished, it would wait out the
+    timeout and the order below would fail), and every tile once, in grid order."""
+    import threading
+
+    sc = make_scene(16)
+    events: list[str] = []
+    first_reported = threading.Event()
+    render_tile = SceneRenderer.render_tile
+
+    def tracked(self, tile, *args, **kwargs):
+        if tile.index == 8:
+            first_reported.wait(timeout=20)
+        result = render_tile(self, tile, *args, **kwargs)
+        events.append(f"rendered {tile.index}")
+        return result
+
+    def progress(done: int, total: int) -> None:
+        events.append(f"progress {done}/{total}")
+        first_reported.set()
+
+    monkeypatch.setattr(SceneRenderer, "render_tile", tracked)
+    image, _ = render_frame(sc, lanes=2, progress=progress)
+    assert [e for e in events if e.startswith("progress")] == [f"progress {k}/9" for k in range(1, 10)]
+    assert events.index("progress 1/9") < events.index("rendered 8")
+    monkeypatch.setattr(SceneRenderer, "render_tile", render_tile)
+    assert image.rgba.tobytes() == render_frame(sc, lanes=1)[0].rgba.tobytes()

@@ -374,20 +374,18 @@ def render_frame(
                 progress(i + 1, len(tiles))
         return acc.image(), time.perf_counter() - t0
     workers = [renderer] + [renderer.lane() for _ in range(n_lanes - 1)]
-
-    def render_share(k: int) -> list[TileResult]:
-        # lane k renders tiles k, k + n, k + 2n, ...: each tile on one lane, start to end
-        return [workers[k].render_tile(t) for t in tiles[k::n_lanes]]
-
-    with ThreadPoolExecutor(n_lanes, thread_name_prefix="clfarm-lane") as pool:
-        shares = [pool.submit(render_share, k) for k in range(n_lanes)]
-        results: list[TileResult | None] = [None] * len(tiles)
-        for k, share in enumerate(shares):
-            for j, res in enumerate(share.result()):
-                results[k + j * n_lanes] = res
-    for i, done in enumerate(results):  # grid order: the frame's float sums do not depend on the lanes
-        assert done is not None
-        acc.add(done)
-        if progress is not None:
-            progress(i + 1, len(tiles))
+    # Lane k renders tiles k, k + n, k + 2n, ... in that order, each on its own thread (one
+    # single-thread pool per lane); this thread adds each tile to the frame as soon as it and
+    # every tile before it are done: grid order, so the frame's float sums do not depend on the
+    # lanes, while the lanes render (and `progress` hears every tile, not all at the end).
+    pools = [ThreadPoolExecutor(1, thread_name_prefix=f"clfarm-lane{k}") for k in range(n_lanes)]
+    try:
+        futures = [pools[i % n_lanes].submit(workers[i % n_lanes].render_tile, tile) for i, tile in enumerate(tiles)]
+        for i, future in enumerate(futures):
+            acc.add(future.result())
+            if progress is not None:
+                progress(i + 1, len(tiles))
+    finally:
+        for pool in pools:  # after a failed tile: the queued tiles are dropped, the ones in hand finish
+            pool.shutdown(wait=True, cancel_futures=True)
     return acc.image(), time.perf_counter() - t0
