@@ -64,6 +64,15 @@ class SampleBuffers:
         return SAMPLE_PARAMS.bind({"radiance": self.radiance, "film": self.film, "aov0": self.aov0, "aov1": self.aov1})
 
 
+def splat_program(device: Device, film: Film):
+    """The film's splat program (kernels/film/splat.cl), built once per process and filter
+    footprint (`Device.program`): the table kernels are specialised to the margin and filter."""
+    margin = filter_margin(film.filter)
+    filter_type = filter_params(film.filter)[0]
+    margin_define = f"#define SPLAT_MARGIN {margin}\n#define SPLAT_FILTER {filter_type}\n" if margin <= TABLE_MAX_MARGIN else ""
+    return device.program(kernels.source("film/splat.cl", margin_define), ("-cl-mad-enable",))
+
+
 class TileFilm:
     def __init__(self, device: Device, film: Film, max_tile: int):
         import pyopencl as cl
@@ -78,10 +87,7 @@ class TileFilm:
         self.sum_w = cl.Buffer(device.ctx, mf.READ_WRITE, 4 * region)
         self.aov0 = cl.Buffer(device.ctx, mf.READ_WRITE, 16 * max_tile * max_tile)
         self.aov1 = cl.Buffer(device.ctx, mf.READ_WRITE, 16 * max_tile * max_tile)
-        margin_define = (
-            f"#define SPLAT_MARGIN {self.margin}\n#define SPLAT_FILTER {self.filter_type}\n" if self.margin <= TABLE_MAX_MARGIN else ""
-        )
-        program = device.program(kernels.source("film/splat.cl", margin_define), ("-cl-mad-enable",))
+        program = splat_program(device, film)
         self.kernel = cl.Kernel(program, "splat_gather")
         self.weights_kernel = cl.Kernel(program, "filter_weights")
         self._weights: cl.Buffer | None = None

@@ -45,7 +45,7 @@ if TYPE_CHECKING:
     import numpy as np
 
     from .integrators.photon import PhotonTracer
-from . import resident_geometry
+from . import program_prebuild, resident_geometry
 from .bvh.refit import AVAILABLE as refit_available
 from .bvh.refit import topology_key
 from .bvh_sharing import BvhShare, SharingStats, build_or_fetch
@@ -149,8 +149,11 @@ class SceneRenderer:
                 started["made"] = started.pop("build").result()
                 trim_heap()
 
+        programs = ThreadPoolExecutor(1, thread_name_prefix="clfarm-programs")
         try:
             self.compiled = cs = compile_scene(scene, assets, on_geometry=start_geometry)
+            # the film's and the integrator's programs build while the scene buffers are made (worker/program_prebuild.py)
+            programs.submit(program_prebuild.prebuild, self.device, scene, cs)
             trim_heap()  # the mesh load's temporaries, before the scene buffers (worker/heap_trim.py)
             self.scene_buffers = SceneBuffers(self.device, cs, before_triangles=geometry_ready)
             cached = started["cached"]
@@ -171,6 +174,7 @@ class SceneRenderer:
                 self.bvh_seconds = self.geometry.build_seconds
         finally:
             pool.shutdown(wait=True)
+            programs.shutdown(wait=False)  # (the renderer's own builds below wait for it, behind Device.program's lock)
         cs.triangles = self.scene_buffers.triangles_view
         if prepared is not None:
             # a refit tree on a device of its own memory: only its changed ranges are written

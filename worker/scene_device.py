@@ -28,6 +28,14 @@ def _buffer(device: Device, array: np.ndarray, dtype) -> object:
 _UV = scene_records.TRI_UV.word("uv")
 
 
+def scene_options(cs: CompiledScene) -> tuple[str, ...]:
+    """The compiler defines of programs that read this scene's data (`SceneArgs.build_options`),
+    known as soon as the scene is compiled (worker/program_prebuild.py builds them early)."""
+    maps = ("-DSCENE_MAPS",) if cs.has_surface_maps else ()
+    motion = ("-DSCENE_MOTION",) if cs.has_motion else ()
+    return maps + motion + (() if cs.has_beckmann else ("-DMICROFACET_GGX_ONLY",))
+
+
 class SceneArgs(list):
     """The SCENE_DATA_PARAMS values (a list), with ``build_options``: -DSCENE_MAPS where a
     material has surface maps (kernels/scene/scene_data.cl: material_apply_maps), -DMICROFACET_GGX_ONLY
@@ -83,7 +91,5 @@ class SceneBuffers:
         self.buffers = list(values.values())
         values.update(n_lights=np.int32(cs.n_lights), env_light=np.int32(cs.env_light), n_materials=np.int32(len(cs.materials)))
         self.kernel_args = SceneArgs(SCENE_DATA_PARAMS.bind(values))
-        maps = ("-DSCENE_MAPS",) if cs.has_surface_maps else ()
-        motion = ("-DSCENE_MOTION",) if cs.has_motion else ()
-        self.kernel_args.build_options = maps + motion + (() if cs.has_beckmann else ("-DMICROFACET_GGX_ONLY",))
+        self.kernel_args.build_options = scene_options(cs)
         self.nbytes = sum(b.size for b in self.buffers)

@@ -62,6 +62,13 @@ def default_lanes() -> int:
     return 16 if " avx512f" in cpuinfo else LANES
 
 
+def path_program(device: Device, scene_options: tuple[str, ...], lanes: int = 0, prelude: str = ""):
+    """The path tracer's program (built once per process and text: `Device.program`) for a scene
+    whose argument lists ask for ``scene_options`` (kernel_binding.scene_build_options)."""
+    text = kernels.source("integrators/path.cl", f"#define LANES {lanes or default_lanes()}\n{prelude}")
+    return device.program(text, BUILD_OPTIONS + scene_options)
+
+
 class PathTracer:
     def __init__(
         self,
@@ -89,10 +96,7 @@ class PathTracer:
             n_prims = geometry_args.n_primitives  # worker.geometry.GeometryArgs
         self.packet_mode = int(n_prims <= PACKET_MAX_PRIMS if packet_mode is None else packet_mode)
         self.lanes = lanes or default_lanes()
-        program = device.program(
-            kernels.source("integrators/path.cl", f"#define LANES {self.lanes}\n{prelude}"),
-            BUILD_OPTIONS + scene_build_options(geometry_args, scene_args),
-        )
+        program = path_program(device, scene_build_options(geometry_args, scene_args), self.lanes, prelude)
         self.kernel = cl.Kernel(program, "path_trace")
         self.fixed_args = [
             *geometry_args,
