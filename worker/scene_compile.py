@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -732,6 +733,11 @@ def compile_scene(
     tri_uvs = _joined(uv_chunks, (3, 2), np.float32)
     tri_info = _joined(info_chunks, (4,), np.int32)
     owner = _joined(owner_chunks, (), np.int32)
+    # The geometric normals (float64 arithmetic, ~0.2 s on 1.3M triangles) on a thread of their own:
+    # numpy lets go of the GIL in its loops, so they overlap the rest of this function.
+    normals_pool = ThreadPoolExecutor(1, thread_name_prefix="clfarm-normals")
+    tri_ng = normals_pool.submit(triangle_normals, triangles, tri_normals)
+    normals_pool.shutdown(wait=False)
     pairs = find_parallelograms(triangles, np.concatenate(pair_chunks)) if pair_chunks else np.zeros((0, 2), np.int32)
     spheres_a = np.asarray(spheres, np.float32).reshape(-1, 4)
     sphere_info_a = np.asarray(sphere_info, np.int32).reshape(-1, 4)
@@ -797,7 +803,7 @@ def compile_scene(
         lights=lights,
         light_cdf=cdf.astype(np.float32),
         light_table=light_table,
-        tri_ng=triangle_normals(triangles, tri_normals),
+        tri_ng=tri_ng.result(),
         tri_uvs=tri_uvs,
         textures=atlas.finish(),
         lane_tables=lane_tables(triangles, spheres_a, lights, light_table, materials_a),
