@@ -13,7 +13,9 @@ sampling, the same bounces), reported as the other anchors; without it a line sa
 is skipped. Each round then times whole processes as a user runs them: ``clfarm render
 SCENE --spp N --in-process`` against bench/mitsuba_scene.py's llvm_ad_rgb script (import,
 load, render, write the EXR), and prints ours / Mitsuba's wall time (the target is
-<= 1/1.5). ``--skip-scalar`` and ``--skip-cycles`` leave those anchors out.
+<= 1/1.5). ``--skip-scalar`` and ``--skip-cycles`` leave those anchors out;
+``--end-to-end-only`` runs only those whole processes, ``--rounds`` times interleaved, and
+prints their medians (wall, CPU, cores busy, ours / Mitsuba's wall).
 docs/benchmarks.md has the figures and how they were measured.
 
 Its peak RSS is that of a process that rendered the scene once before (the warm-up);
@@ -304,6 +306,37 @@ def end_to_end(scene_path: str, spp: int, plain: str | None, tmp: str) -> dict[s
     return runs
 
 
+def end_to_end_rounds(scene_path: str, spp: int, rounds: int, skip_mitsuba: bool = False) -> None:
+    """`end_to_end` ``rounds`` times, the two processes interleaved, then the medians: wall, CPU
+    and cores busy (CPU-s / wall-s of the whole process) of each, and ours / Mitsuba's wall per
+    round and its median (the target is <= 1/1.5)."""
+    import statistics
+
+    tmp = tempfile.mkdtemp(prefix="clfarm-bench-")
+    plain = None if skip_mitsuba else spawn_plain(scene_path, os.path.join(tmp, "mitsuba.json"))
+    runs: dict[str, list[tuple[float, float]]] = {}
+    ratios = []
+    print(f"{Path(scene_path).name}, {spp} spp: whole processes, {rounds} rounds interleaved, {os.cpu_count()} CPUs, {_load()}")
+    for rnd in range(rounds):
+        e2e = end_to_end(scene_path, spp, plain, tmp)
+        for label, got in e2e.items():
+            if got is not None:
+                runs.setdefault(label, []).append(got)
+        line = "  ".join(f"{label}: {got[0]:.2f} s wall {got[1]:.2f} CPU-s" for label, got in e2e.items() if got is not None)
+        mine, theirs = e2e.get("clfarm render --in-process"), e2e.get("mitsuba llvm_ad_rgb script")
+        if mine is not None and theirs is not None:
+            ratios.append(mine[0] / theirs[0])
+            line += f"  ours / Mitsuba {ratios[-1]:.2f}"
+        print(f"round {rnd + 1} ({_load()}): {line}")
+    for label, got in runs.items():
+        wall, cpu = statistics.median(w for w, _ in got), statistics.median(c for _, c in got)
+        busy = statistics.median(c / w for w, c in got)
+        print(f"end to end, whole process, median of {len(got)}: {label:<28} {wall:7.2f} s wall {cpu:7.2f} CPU-s (busy {busy:.2f})")
+    if ratios:
+        ratio = statistics.median(ratios)
+        print(f"end to end, whole process: ours takes {ratio:.2f}x Mitsuba llvm_ad_rgb's wall time, median (target <= 0.67)")
+
+
 def spawn_plain(scene_path: str, out: str) -> str | None:
     cmd = [sys.executable, "-m", "bench.pathtrace", "--child", "plain", "--spp", "1", "--out", out]
     cmd += ["--scene", str(Path(scene_path).resolve())]
@@ -335,9 +368,19 @@ def main() -> None:
     ap.add_argument("--skip-mitsuba", action="store_true")
     ap.add_argument("--skip-scalar", action="store_true", help="no Mitsuba scalar_rgb (the slowest anchor)")
     ap.add_argument("--skip-cycles", action="store_true")
+    ap.add_argument(
+        "--end-to-end-only",
+        action="store_true",
+        help="with --scene: only the whole processes (clfarm render --in-process and the Mitsuba script), --rounds of them, medians",
+    )
     args = ap.parse_args()
     if args.child:
         child(args.child, args.spp, args.out, args.scene)
+        return
+    if args.end_to_end_only:
+        if not args.scene:
+            raise SystemExit("--end-to-end-only needs --scene")
+        end_to_end_rounds(args.scene, args.spp, args.rounds, skip_mitsuba=args.skip_mitsuba)
         return
     if args.scene:
         d = json.loads(Path(args.scene).read_text())

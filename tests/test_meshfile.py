@@ -209,12 +209,20 @@ def bits(a: np.ndarray) -> np.ndarray:
     return a.view(np.uint64) if a.dtype == np.float64 else a
 
 
+# split_bytes of `_obj_scan_c`: the default (these files are scanned in one part) and 1 (every
+# file is cut in two at the line start after its middle, the parts scanned on two threads)
+SPLITS = pytest.mark.parametrize("split", [meshfile._OBJ_SPLIT_BYTES, 1], ids=["one-part", "two-parts"])
+
+
 @needs_scanner
+@SPLITS
 @pytest.mark.parametrize("layout", ["v", "v/t", "v//n", "v/t/n"])
 @pytest.mark.parametrize("negative", [False, True])
-def test_the_c_scanner_reads_what_the_numpy_reader_reads_bit_for_bit(layout, negative):
+def test_the_c_scanner_reads_what_the_numpy_reader_reads_bit_for_bit(layout, negative, split):
     """The C scanner is an accelerator of the numpy reader: the same arrays, to the bit
-    (correctly rounded decimals, the same 0-based and negative-index resolution)."""
+    (correctly rounded decimals, the same 0-based and negative-index resolution), whether it
+    scans the file in one part or two (relative indices in the second part count back over
+    the first's vertices)."""
     v, quads, nrm, uv = grid(5)
     data = obj_text(v, quads, nrm if "n" in layout else None, uv if "t" in layout else None, layout, negative)
     nums = numbers_of_every_form(np.random.default_rng(7), 60)
@@ -223,7 +231,7 @@ def test_the_c_scanner_reads_what_the_numpy_reader_reads_bit_for_bit(layout, neg
     more += ["vt 0.5 0.25 0", "vn 0 0 1"]
     tail = {"v": "", "v/t": "/-1", "v//n": "//-1", "v/t/n": "/-1/-1"}[layout]
     data += ("\n".join(more) + "\n").encode() + ("f " + " ".join(f"{-i}{tail}" for i in (1, 2, 3, 4)) + "\r\n").encode()
-    c, ref = meshfile._obj_scan_c(data), meshfile._obj_scan_numpy(data)
+    c, ref = meshfile._obj_scan_c(data, split), meshfile._obj_scan_numpy(data)
     assert c is not None
     for got, want in zip(c, ref, strict=True):
         assert got.dtype == want.dtype and got.shape == want.shape
@@ -249,9 +257,10 @@ def test_the_c_scanner_reads_what_the_numpy_reader_reads_bit_for_bit(layout, neg
     ],
 )
 def test_the_c_scanner_leaves_every_odd_file_to_the_numpy_reader(data):
-    """Whatever is not the plain layout gets None from the scanner: the numpy reader then
-    names the reason (test_bad_obj_files_are_refused_with_the_reason) or hands it to trimesh."""
+    """Whatever is not the plain layout gets None from the scanner, in one part or two: the numpy
+    reader then names the reason (test_bad_obj_files_are_refused_with_the_reason) or hands it to trimesh."""
     assert meshfile._obj_scan_c(data) is None
+    assert meshfile._obj_scan_c(data, split_bytes=1) is None
 
 
 @needs_scanner
@@ -290,6 +299,7 @@ def test_the_c_scanner_on_mutated_files_agrees_with_numpy_or_leaves_them_to_it()
             else:
                 del d[i]
         c = meshfile._obj_scan_c(bytes(d))
+        assert _same_scan(c, meshfile._obj_scan_c(bytes(d), split_bytes=1)), bytes(d)  # (two parts: the same verdict and arrays)
         if c is None:
             continue
         accepted += 1
@@ -297,3 +307,9 @@ def test_the_c_scanner_on_mutated_files_agrees_with_numpy_or_leaves_them_to_it()
             assert got.dtype == want.dtype and got.shape == want.shape, bytes(d)
             np.testing.assert_array_equal(bits(got), bits(want), err_msg=repr(bytes(d)))
     assert accepted > 100  # the edits leave many files in the plain layout
+
+
+def _same_scan(a, b) -> bool:
+    if a is None or b is None:
+        return a is b
+    return all(x.dtype == y.dtype and x.shape == y.shape and np.array_equal(bits(x), bits(y)) for x, y in zip(a, b, strict=True))

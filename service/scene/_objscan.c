@@ -4,7 +4,10 @@
  * Two calls: `count(data)` sizes the arrays (lines of each kind, face corners and the
  * file's corner layout k: 1 "v", 2 "v/t", 3 "v/t/n" or "v//n"); `fill(data, v, vt, vn,
  * corners, sizes)` parses into them (numpy arrays the caller allocated from the counts,
- * each checked here against what is written). It is an accelerator only: it takes the
+ * each checked here against what is written; `base` when data is a later part of the file,
+ * cut at a line start: the v / vt / vn lines before it, which relative indices count back
+ * over, so that meshfile.py fills the two halves of a large file on two threads at once).
+ * It is an accelerator only: it takes the
  * plain layout meshfile.py's numpy reader takes, and on anything else (a number that
  * is not a plain decimal, a short line, mixed corner layouts, an indented line, a line
  * continuation) it answers None and the numpy reader runs, which gives the reason or
@@ -172,6 +175,7 @@ static int vector_line(const unsigned char *s, const unsigned char *eol, double 
 typedef struct {
     double *v, *vt, *vn;
     int64_t *corners, *sizes;
+    Py_ssize_t base[3]; /* v, vt, vn lines before the buffer (a later part of a file: relative indices count back over them) */
 } outputs_t;
 
 /* The second pass. Corner fields become 0-based indices the way the numpy reader makes
@@ -198,7 +202,7 @@ static int fill_lines(const unsigned char *buf, Py_ssize_t len, const counts_t *
             break;
         case F: {
             if (nf >= c->f) return -1;
-            const Py_ssize_t before[3] = {nv, nvt, nvn};
+            const Py_ssize_t before[3] = {o->base[0] + nv, o->base[1] + nvt, o->base[2] + nvn};
             int64_t corners = 0;
             const unsigned char *s = p + 1;
             while (s < eol) {
@@ -258,10 +262,11 @@ static PyObject *objscan_fill(PyObject *self, PyObject *args) {
     Py_buffer data;
     PyObject *objs[5];
     counts_t c;
-    if (!PyArg_ParseTuple(args, "y*(nnnnni)OOOOO", &data, &c.v, &c.vt, &c.vn, &c.f, &c.corners, &c.k, &objs[0], &objs[1], &objs[2],
-                          &objs[3], &objs[4]))
+    Py_ssize_t base[3] = {0, 0, 0};
+    if (!PyArg_ParseTuple(args, "y*(nnnnni)OOOOO|(nnn)", &data, &c.v, &c.vt, &c.vn, &c.f, &c.corners, &c.k, &objs[0], &objs[1], &objs[2],
+                          &objs[3], &objs[4], &base[0], &base[1], &base[2]))
         return NULL;
-    if (c.k < 1 || c.k > 3 || c.v < 0 || c.vt < 0 || c.vn < 0 || c.f < 0 || c.corners < 0) {
+    if (c.k < 1 || c.k > 3 || base[0] < 0 || base[1] < 0 || base[2] < 0 || c.v < 0 || c.vt < 0 || c.vn < 0 || c.f < 0 || c.corners < 0) {
         PyBuffer_Release(&data);
         PyErr_SetString(PyExc_ValueError, "objscan.fill: bad counts");
         return NULL;
@@ -273,7 +278,7 @@ static PyObject *objscan_fill(PyObject *self, PyObject *args) {
         if (out_buffer(objs[got], &views[got], need[got]) < 0) break;
     PyObject *result = NULL;
     if (got == 5) {
-        outputs_t o = {views[0].buf, views[1].buf, views[2].buf, views[3].buf, views[4].buf};
+        outputs_t o = {views[0].buf, views[1].buf, views[2].buf, views[3].buf, views[4].buf, {base[0], base[1], base[2]}};
         int rc;
         Py_BEGIN_ALLOW_THREADS rc = fill_lines(data.buf, data.len, &c, &o);
         Py_END_ALLOW_THREADS result = PyBool_FromLong(rc == 0);
@@ -287,7 +292,8 @@ static PyMethodDef methods[] = {
     {"count", objscan_count, METH_VARARGS,
      "count(data) -> (v, vt, vn, f, corners, k) lines and face corners of an OBJ file, or None for a layout left to numpy"},
     {"fill", objscan_fill, METH_VARARGS,
-     "fill(data, counts, v, vt, vn, corners, sizes) -> True when every line parsed (False: leave it to numpy)"},
+     "fill(data, counts, v, vt, vn, corners, sizes, base=(0, 0, 0)) -> True when every line parsed (False: leave it to numpy); "
+     "base: the v, vt, vn lines of the file before data (data a later part of it, from a line start)"},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_objscan", "OBJ scanning in C (service/scene/meshfile.py)", -1, methods};

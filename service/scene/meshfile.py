@@ -24,6 +24,7 @@ decompressed: a gzip'd OBJ or PLY does not parse, so it cannot inflate.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import warnings
 from dataclasses import dataclass
@@ -293,21 +294,54 @@ def _obj_fast(data: bytes) -> MeshData:
     return _obj_mesh(v, vt, vn, idx, corners)
 
 
-def _obj_scan_c(data: bytes):
+# Files from this size on are scanned as two parts at once (cut at a line start), each on a
+# thread of its own: the scanner runs without the GIL, so a 1.3M-triangle OBJ (56 MB) reads in
+# about half the wall time on two cores. The arrays are the one-part scan's, bit for bit.
+_OBJ_SPLIT_BYTES = 4 << 20
+
+
+def _obj_scan_c(data: bytes, split_bytes: int = _OBJ_SPLIT_BYTES):
     """`_obj_scan_numpy`'s arrays from the C scanner (service/scene/_objscan.c: one pass,
     without the GIL, ~8x faster), or None where it is not built or leaves the file to numpy
-    (anything but the plain layout: numpy then names the reason, or hands it to trimesh)."""
+    (anything but the plain layout: numpy then names the reason, or hands it to trimesh).
+    A file of ``split_bytes`` or more is scanned as two parts on two threads."""
     if _objscan is None:
         return None
-    counts = _objscan.count(data)
-    if counts is None or counts[5] == 0:
-        return None
-    n_v, n_vt, n_vn, n_f, n_corners, k = counts
-    v, vt, vn = np.empty((n_v, 3)), np.empty((n_vt, 2)), np.empty((n_vn, 3))
-    idx, sizes = np.empty((n_corners, k), np.int64), np.empty(n_f, np.int64)
-    if not _objscan.fill(data, counts, v, vt, vn, idx, sizes):
-        return None
+    view = memoryview(data).cast("B")
+    cut = data.find(b"\n", len(data) // 2) + 1 if len(data) >= split_bytes else 0
+    parts = [view[:cut], view[cut:]] if 0 < cut < len(data) else [view]
+    with _scan_threads(len(parts)) as run:
+        counted = run(_objscan.count, [(p,) for p in parts])
+        if any(c is None for c in counted):
+            return None
+        layouts = {c[5] for c in counted if c[5]}  # (0: a part without faces)
+        if len(layouts) != 1:
+            return None  # no faces, or two corner layouts: the numpy reader says which
+        k = layouts.pop()
+        n_v, n_vt, n_vn, n_f, n_corners = (sum(c[i] for c in counted) for i in range(5))
+        v, vt, vn = np.empty((n_v, 3)), np.empty((n_vt, 2)), np.empty((n_vn, 3))
+        idx, sizes = np.empty((n_corners, k), np.int64), np.empty(n_f, np.int64)
+        jobs, at = [], [0, 0, 0, 0, 0]  # each part fills its own rows; relative indices count back over the parts before
+        for part, c in zip(parts, counted, strict=True):
+            rows = (v[at[0] : at[0] + c[0]], vt[at[1] : at[1] + c[1]], vn[at[2] : at[2] + c[2]])
+            out = (*rows, idx[at[4] : at[4] + c[4]], sizes[at[3] : at[3] + c[3]])
+            jobs.append((part, (*c[:5], k), *out, tuple(at[:3])))
+            at = [a + n for a, n in zip(at, c[:5], strict=True)]
+        if not all(run(_objscan.fill, jobs)):
+            return None
     return v, vt, vn, idx, sizes
+
+
+@contextlib.contextmanager
+def _scan_threads(n: int):
+    """``run(fn, argument tuples)``: the calls' results, on ``n`` threads (n > 1) or this one."""
+    if n == 1:
+        yield lambda fn, calls: [fn(*a) for a in calls]
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(n, thread_name_prefix="clfarm-objscan") as pool:
+        yield lambda fn, calls: list(pool.map(lambda a: fn(*a), calls))
 
 
 def _obj_scan_numpy(data: bytes):
