@@ -76,7 +76,7 @@ from .build import (
 try:  # the compiled leaf check (worker/bvh/_refit.c); the numpy one below without it
     from ._refit import check_leaves as _compiled_check
 except ImportError:  # (not built, or an extension built before it had check_leaves)
-    _compiled_check = None
+    _compiled_check = None  # type: ignore[assignment]
 
 MAGIC = b"clfarm-bvh\n"
 FORMAT = 1
