@@ -101,6 +101,33 @@ def test_render_in_process(scene_file, tmp_path):
     assert_same_image(again, reference(scene_file))
 
 
+def test_render_in_process_ends_without_the_teardown_once_its_files_are_written(scene_file, tmp_path):
+    """`clfarm render --in-process` (service/cli.py main) exits without the interpreter's
+    teardown (no atexit handler runs) once the EXR is written and the prepared BVH it built is
+    stored; any other command ends as usual."""
+    from service import cli
+    from worker import bvh_sharing
+
+    assert cli.STORE_THREAD_PREFIX == bvh_sharing.STORE_THREAD
+    out, cache = tmp_path / "out.exr", tmp_path / "bvh-cache"
+    code = (
+        "import atexit, sys\n"
+        "atexit.register(lambda: print('teardown ran', file=sys.stderr))\n"
+        "from service.cli import main\n"
+        "sys.argv = ['clfarm', *sys.argv[1:]]\n"
+        "main()\n"
+    )
+    env = clean_env(CLFARM_PREPARED_CACHE_DIR=str(cache))
+    run = [sys.executable, "-c", code, "render", str(scene_file), "-o", str(out), "--in-process", "--spp", "8"]
+    r = subprocess.run(run, env=env, capture_output=True, text=True, timeout=300, cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    assert "wrote" in r.stderr and "teardown ran" not in r.stderr
+    assert_same_image(out, reference(scene_file))
+    assert len(list(cache.iterdir())) == 1  # the BVH it built, stored before the exit
+    other = subprocess.run([sys.executable, "-c", code, "--version"], env=env, capture_output=True, text=True, timeout=120, cwd=REPO)
+    assert other.returncode == 0 and "teardown ran" in other.stderr
+
+
 def test_a_bad_scene_prints_the_field_and_exits_2_without_a_traceback(tmp_path):
     scene = tiny_scene()
     scene["shapes"][0]["material"] = {"type": "dielectric", "ior": 0.9}
