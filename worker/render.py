@@ -3,8 +3,9 @@
 A `SceneRenderer` makes one scene resident: meshes are loaded and put in
 world space, the BVH is built (on a thread of its own, while the scene buffers
 upload; the triangles' own buffer after it, so that they are never held twice
-while the builder's working memory peaks) and every buffer is uploaded once, in
-the constructor; `render_tile` then only launches kernels. A tile is rendered in
+while the builder's working memory peaks), the film's and the integrator's
+programs are built meanwhile on another (worker/program_prebuild.py) and every
+buffer is uploaded once, in the constructor; `render_tile` then only launches kernels. A tile is rendered in
 sample passes (``samples_per_pass`` samples per pixel each) so that a worker
 can check for cancellation and renew its lease between passes.
 
