@@ -298,6 +298,8 @@ def _obj_fast(data: bytes) -> MeshData:
 # thread of its own: the scanner runs without the GIL, so a 1.3M-triangle OBJ (56 MB) reads in
 # about half the wall time on two cores. The arrays are the one-part scan's, bit for bit.
 _OBJ_SPLIT_BYTES = 4 << 20
+# (an extension built before fill took `base` scans in one part)
+_OBJSCAN_TAKES_PARTS = _objscan is not None and "base=" in (_objscan.fill.__doc__ or "")
 
 
 def _obj_scan_c(data: bytes, split_bytes: int = _OBJ_SPLIT_BYTES):
@@ -308,7 +310,7 @@ def _obj_scan_c(data: bytes, split_bytes: int = _OBJ_SPLIT_BYTES):
     if _objscan is None:
         return None
     view = memoryview(data).cast("B")
-    cut = data.find(b"\n", len(data) // 2) + 1 if len(data) >= split_bytes else 0
+    cut = data.find(b"\n", len(data) // 2) + 1 if len(data) >= split_bytes and _OBJSCAN_TAKES_PARTS else 0
     parts = [view[:cut], view[cut:]] if 0 < cut < len(data) else [view]
     with _scan_threads(len(parts)) as run:
         counted = run(_objscan.count, [(p,) for p in parts])
@@ -325,7 +327,8 @@ def _obj_scan_c(data: bytes, split_bytes: int = _OBJ_SPLIT_BYTES):
         for part, c in zip(parts, counted, strict=True):
             rows = (v[at[0] : at[0] + c[0]], vt[at[1] : at[1] + c[1]], vn[at[2] : at[2] + c[2]])
             out = (*rows, idx[at[4] : at[4] + c[4]], sizes[at[3] : at[3] + c[3]])
-            jobs.append((part, (*c[:5], k), *out, tuple(at[:3])))
+            base = (tuple(at[:3]),) if len(parts) > 1 else ()  # (one part: the call an older extension takes)
+            jobs.append((part, (*c[:5], k), *out, *base))
             at = [a + n for a, n in zip(at, c[:5], strict=True)]
         if not all(run(_objscan.fill, jobs)):
             return None
