@@ -3,8 +3,9 @@
 A `SceneRenderer` makes one scene resident: meshes are loaded and put in
 world space, the BVH is built (on a thread of its own, while the scene buffers
 upload; the triangles' own buffer after it, so that they are never held twice
-while the builder's working memory peaks) and every buffer is uploaded once, in
-the constructor; `render_tile` then only launches kernels. A tile is rendered in
+while the builder's working memory peaks), the film's and the integrator's
+programs are built meanwhile on another (worker/program_prebuild.py) and every
+buffer is uploaded once, in the constructor; `render_tile` then only launches kernels. A tile is rendered in
 sample passes (``samples_per_pass`` samples per pixel each) so that a worker
 can check for cancellation and renew its lease between passes.
 
@@ -45,7 +46,7 @@ if TYPE_CHECKING:
     import numpy as np
 
     from .integrators.photon import PhotonTracer
-from . import resident_geometry
+from . import program_prebuild, resident_geometry
 from .bvh.refit import AVAILABLE as refit_available
 from .bvh.refit import topology_key
 from .bvh_sharing import BvhShare, SharingStats, build_or_fetch
@@ -152,8 +153,11 @@ class SceneRenderer:
                 started["made"] = started.pop("build").result()
                 trim_heap()
 
+        programs = ThreadPoolExecutor(1, thread_name_prefix="clfarm-programs")
         try:
             self.compiled = cs = compile_scene(scene, assets, on_geometry=start_geometry)
+            # the film's and the integrator's programs build while the scene buffers are made (worker/program_prebuild.py)
+            programs.submit(program_prebuild.prebuild, self.device, scene, cs)
             trim_heap()  # the mesh load's temporaries, before the scene buffers (worker/heap_trim.py)
             self.scene_buffers = SceneBuffers(self.device, cs, before_triangles=geometry_ready)
             cached = started["cached"]
@@ -174,6 +178,7 @@ class SceneRenderer:
                 self.bvh_seconds = self.geometry.build_seconds
         finally:
             pool.shutdown(wait=True)
+            programs.shutdown(wait=False)  # (the renderer's own builds below wait for it, behind Device.program's lock)
         cs.triangles = self.scene_buffers.triangles_view
         if prepared is not None:
             # a refit tree on a device of its own memory: only its changed ranges are written
@@ -377,20 +382,18 @@ def render_frame(
                 progress(i + 1, len(tiles))
         return acc.image(), time.perf_counter() - t0
     workers = [renderer] + [renderer.lane() for _ in range(n_lanes - 1)]
-
-    def render_share(k: int) -> list[TileResult]:
-        # lane k renders tiles k, k + n, k + 2n, ...: each tile on one lane, start to end
-        return [workers[k].render_tile(t) for t in tiles[k::n_lanes]]
-
-    with ThreadPoolExecutor(n_lanes, thread_name_prefix="clfarm-lane") as pool:
-        shares = [pool.submit(render_share, k) for k in range(n_lanes)]
-        results: list[TileResult | None] = [None] * len(tiles)
-        for k, share in enumerate(shares):
-            for j, res in enumerate(share.result()):
-                results[k + j * n_lanes] = res
-    for i, done in enumerate(results):  # grid order: the frame's float sums do not depend on the lanes
-        assert done is not None
-        acc.add(done)
-        if progress is not None:
-            progress(i + 1, len(tiles))
+    # Lane k renders tiles k, k + n, k + 2n, ... in that order, each on its own thread (one
+    # single-thread pool per lane); this thread adds each tile to the frame as soon as it and
+    # every tile before it are done: grid order, so the frame's float sums do not depend on the
+    # lanes, while the lanes render (and `progress` hears every tile, not all at the end).
+    pools = [ThreadPoolExecutor(1, thread_name_prefix=f"clfarm-lane{k}") for k in range(n_lanes)]
+    try:
+        futures = [pools[i % n_lanes].submit(workers[i % n_lanes].render_tile, tile) for i, tile in enumerate(tiles)]
+        for i, future in enumerate(futures):
+            acc.add(future.result())
+            if progress is not None:
+                progress(i + 1, len(tiles))
+    finally:
+        for pool in pools:  # after a failed tile: the queued tiles are dropped, the ones in hand finish
+            pool.shutdown(wait=True, cancel_futures=True)
     return acc.image(), time.perf_counter() - t0
