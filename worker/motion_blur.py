@@ -14,8 +14,9 @@ A sample's time comes from its own sampler key (kernels/integrators/path.cl:
 PATH_TIME_DIM), so tiled == untiled holds; everything that does not move is untouched, so a
 static scene renders the same bits with the shutter open or closed, and K = 2 the same
 bits as the two-step motion blur before it. A camera that moves over the shutter gives
-its look-at inputs at K keys of its own (`camera_motion`, K from `camera_steps`: its own curvature;
-kernels/camera/camera_motion.cl), 2 for straight-line tracks (the two-step camera's bits). A triangle shape (mesh,
+its look-at inputs at K keys of its own (`camera_motion`; kernels/camera/camera_motion.cl), 2 for
+straight-line tracks (the two-step camera's bits): service/scene/shutter_keys.py picks them, from the camera's
+own curvature, for the worker and the contract alike. A triangle shape (mesh,
 rectangle, quad, box, any tessellated shape) whose transform differs over the shutter
 moves its triangles rigidly with it: the frame's world triangles are carried to each step
 by the step's transform times the inverse of the frame's (`moving_triangles`). What else
@@ -25,6 +26,7 @@ might move over the shutter (ellipsoids, emitters) the contract refuses
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from typing import Literal
 
@@ -33,18 +35,16 @@ import numpy as np
 from service.scene import Scene, SceneError
 from service.scene.camera import Camera
 from service.scene.shapes import Sphere
-from service.scene.timeline import camera_sweep_problem, motion_problem, scene_at_time, shutter_open, targets_of, track_values
+from service.scene.shutter_keys import AUTO_MAX_STEPS, CHORD_TOLERANCE, PROBE_INTERVALS, camera_inputs, camera_keys, shutter_times
+from service.scene.timeline import motion_problem, scene_at_time, shutter_open, targets_of, track_values
 from service.settings import get_settings
 
 from .bvh.ellipsoids import MovingSpheres
 from .bvh.moving_triangles import MovingTriangles
 
-# the default number of steps: the fewest for which every moving shape's path stays within CHORD_TOLERANCE of
-# its size from the chords between steps, at most AUTO_MAX_STEPS (an explicit camera.shutter.steps: up to 64)
-CHORD_TOLERANCE = 1e-3
-AUTO_MAX_STEPS = 16
-# the times at which `auto_steps` samples the moving shapes' paths over the shutter (for their curvature)
-PROBE_INTERVALS = 32
+# CHORD_TOLERANCE, AUTO_MAX_STEPS, PROBE_INTERVALS (service/scene/shutter_keys.py): the default steps' tolerance,
+# cap and probe times, the moving shapes' (`auto_steps`) as the camera's keys'
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -64,21 +64,13 @@ class ShutterSteps:
 Ends = ShutterSteps | None
 
 
-def _shutter_times(scene: Scene, u: np.ndarray) -> np.ndarray:
-    """The scene's times (frames) of the fractions ``u`` of frame k's shutter."""
-    shutter = scene.camera.shutter
-    assert shutter is not None and scene.animation is not None
-    k = scene.animation.start
-    return k + shutter.open + np.asarray(u, np.float64) * (shutter.close - shutter.open)
-
-
 def _matrices_at(scene: Scene, moving: list[int], u: np.ndarray) -> dict[int, np.ndarray]:
     """{shape index: (len(u), 4, 4) its matrix at the fractions ``u`` of the shutter} of the ``moving`` shapes. Only a
     shape's transform moves it (`ShapeBase.matrix`: the composition of its transform), so its transform track's
     values are its matrices (one matrix step each), without evaluating the rest of the scene."""
     assert scene.animation is not None
     targets, _ = targets_of(scene)
-    ts = _shutter_times(scene, u)
+    ts = shutter_times(scene, u)
     out: dict[int, np.ndarray] = {}
     for track, target in zip(scene.animation.tracks, targets, strict=True):
         if target.field == "transform" and len(target.owner) == 2 and target.owner[0] == "shapes" and target.owner[1] in moving:
@@ -95,7 +87,7 @@ def shutter_steps(scene: Scene, triangles: np.ndarray | None = None, shape_of_tr
         return None
     shutter = scene.camera.shutter
     assert shutter is not None
-    at_open, at_close = (scene_at_time(scene, t) for t in _shutter_times(scene, np.array([0.0, 1.0])))
+    at_open, at_close = (scene_at_time(scene, t) for t in shutter_times(scene, np.array([0.0, 1.0])))
     moving = [
         i for i, (s0, s1) in enumerate(zip(at_open.shapes, at_close.shapes, strict=True)) if not np.array_equal(s0.matrix(), s1.matrix())
     ]
@@ -118,7 +110,7 @@ def shutter_steps(scene: Scene, triangles: np.ndarray | None = None, shape_of_tr
 def _slow_matrices(scene: Scene, i: int, u: np.ndarray) -> np.ndarray:
     """Shape i's matrix at the fractions ``u``, by evaluating the whole scene (a transform animated otherwise than by
     one track on the shape's ``transform``)."""
-    return np.array([scene_at_time(scene, float(t)).shapes[i].matrix() for t in _shutter_times(scene, u)])
+    return np.array([scene_at_time(scene, float(t)).shapes[i].matrix() for t in shutter_times(scene, u)])
 
 
 def shutter_ends(scene: Scene) -> Ends:
@@ -283,101 +275,30 @@ def _affine(m: np.ndarray, p: np.ndarray) -> np.ndarray:
     return p[:, 0:1] * m[:3, 0] + p[:, 1:2] * m[:3, 1] + p[:, 2:3] * m[:3, 2] + m[:3, 3]
 
 
-def _camera_inputs(cam: Camera, aspect: float) -> np.ndarray:
-    """One key's look-at inputs (kernels/camera/camera_motion.cl), (3, 4) float64: the eye (w: the vertical
-    half-angle, or an orthographic film's half height), the target (w: aperture radius), the up hint (w: focus
-    distance)."""
-    view = 0.5 * cam.film_size(aspect)[1] if cam.type == "orthographic" else float(np.arctan(cam.tan_half_fov(aspect)))
-    thin = cam.type == "thin_lens"
-    aperture, focus = (float(cam.aperture_radius or 0.0), cam.focus_depth()) if thin else (0.0, 0.0)
-    return np.array([[*cam.eye, view], [*cam.target, aperture], [*cam.up, focus]], np.float64)
-
-
-def _cameras_at(scene: Scene, u: np.ndarray) -> list[Camera] | None:
-    """The camera at the fractions ``u`` of the shutter from its own tracks (the rest of the scene is not
-    evaluated), each re-validated by its model; None where the scene has no camera track or one of these
-    cameras is not valid (the contract checks the shutter's ends, not the times in between)."""
-    assert scene.animation is not None
-    targets, _ = targets_of(scene)
-    tracks = [(t, tg.field) for t, tg in zip(scene.animation.tracks, targets, strict=True) if tg.owner == ("camera",)]
-    if not tracks:
-        return None
-    ts = _shutter_times(scene, u)
-    values = [track_values(track, ts) for track, _ in tracks]
-    cam = scene.camera
-    base = {name: getattr(cam, name) for name in type(cam).model_fields}
-    out = []
-    for j in range(len(ts)):
-        try:
-            out.append(type(cam).model_validate({**base, **{field: v[j] for (_, field), v in zip(tracks, values, strict=True)}}))
-        except ValueError:
-            return None
-    return out
-
-
-def camera_steps(scene: Scene, rows: np.ndarray) -> int:
-    """The camera's number of keys K over the shutter: ``camera.shutter.steps`` if set, else the fewest
-    (2..AUTO_MAX_STEPS) for which the chords of its look-at inputs between keys stay within CHORD_TOLERANCE
-    radians of their path, from ``rows`` (its inputs at PROBE_INTERVALS + 1 even times, `_camera_inputs`).
-    The chord of a path p(u) over a key interval h is off by at most h² max|p''| / 8, so K - 1 = ceil(sqrt(B / (8
-    tol))), with B the largest second difference, as an angle seen from the eye: of the gaze (target - eye) and
-    of the eye itself over the distance to the target, of the up hint over its length, of the field of view's
-    half-angle (an orthographic film's half height: relative), of the focus distance (relative) and the aperture
-    over the focus distance. A camera moving on straight lines (any linear track): B = 0, K = 2; a pan of θ
-    radians over the shutter: B = θ², about 11 θ + 1 keys (60°: 13), as the shapes' turns."""
-    shutter = scene.camera.shutter
-    if shutter is not None and shutter.steps:
-        return int(shutter.steps)
-
-    def bend(x: np.ndarray) -> np.ndarray:
-        d2 = (x[2:] - 2 * x[1:-1] + x[:-2]) * PROBE_INTERVALS**2
-        return np.linalg.norm(d2, axis=1) if d2.ndim > 1 else np.abs(d2)
-
-    eye, view, target, aperture, hint, focus = rows[:, 0, :3], rows[:, 0, 3], rows[:, 1, :3], rows[:, 1, 3], rows[:, 2, :3], rows[:, 2, 3]
-    distance = float(np.linalg.norm(target - eye, axis=1).min())
-    tiny = 1e-12
-    angles = [
-        bend(target - eye).max() / max(distance, tiny),
-        bend(eye).max() / max(distance, tiny),
-        bend(hint).max() / max(float(np.linalg.norm(hint, axis=1).min()), tiny),
-        bend(view).max() / (max(float(view.min()), tiny) if scene.camera.type == "orthographic" else 1.0),
-    ]
-    if focus.min() > 0:
-        angles += [bend(focus).max() / float(focus.min()), bend(aperture).max() / float(focus.min())]
-    need = max(angles)
-    k = int(np.ceil(np.sqrt(need / (8 * CHORD_TOLERANCE)) - 1e-9)) + 1 if need > 0 else 2
-    return int(min(max(k, 2), AUTO_MAX_STEPS))
-
-
 def camera_motion(scene: Scene, ends: Ends | Literal[False] = False) -> dict:
     """The camera's motion over the open shutter (CAMERA_PARAMS' cam_moving and cam_keys, without the ``cam_``
     prefix): ``moving`` its number of keys K (0 when the shutter is closed or the camera holds still, so that a
     still camera runs the kernels' static camera path) and ``keys`` (3 K, 4) float32, its look-at inputs at the
-    times i / (K - 1) of the shutter (`_camera_inputs`; K from `camera_steps`). The first and last keys are the
-    shutter's ends as the evaluated scene gives them (``ends``: `shutter_steps(scene)` if already evaluated).
-    A camera is still when its inputs are the same at every probe time over the shutter (a swing out and back
-    moves). Where a key in between is not a valid camera, or the chord between two keys passes through a
-    degenerate one (`timeline.camera_sweep_problem`), the camera takes the two ends only: the chord the contract
-    checked."""
+    times i / (K - 1) of the shutter: the keys `service.scene.shutter_keys.camera_keys` picks, the same the
+    contract checked (``ends``: `shutter_steps(scene)` if already evaluated; None: nothing moves).
+
+    A scene that passed validation always has renderable keys. One that bypassed it (a keys' problem: a camera
+    in between that its model refuses, a chord through a degenerate camera) is guarded: the camera takes the
+    shutter's two ends, as the two-key camera did, and the worker logs why."""
     still = {"moving": np.int32(0), "keys": np.zeros((1, 4), np.float32)}
     both = _ends(scene, ends)
     if both is None:
         return still
     aspect = scene.film.width / scene.film.height
-    c0, c1 = both.ends[0].camera, both.ends[1].camera
-    probes = _cameras_at(scene, np.linspace(0.0, 1.0, PROBE_INTERVALS + 1))
-    if probes is None:  # no camera track, or a probe that is not a camera: the ends decide
+    picked = camera_keys(scene)
+    cameras: list[Camera] = list(picked.cameras)
+    if picked.problem:
+        c0, c1 = both.ends[0].camera, both.ends[1].camera
+        log.warning("camera keys at frame %d: %s; the camera takes the shutter's two ends", picked.frame, picked.problem)
         if c0.model_dump(exclude={"shutter"}) == c1.model_dump(exclude={"shutter"}):
             return still
         cameras = [c0, c1]
-    else:
-        rows = np.stack([_camera_inputs(c, aspect) for c in probes])
-        if np.all(rows == rows[0]) and c0.model_dump(exclude={"shutter"}) == c1.model_dump(exclude={"shutter"}):
-            return still
-        k = camera_steps(scene, rows)
-        middle = _cameras_at(scene, np.linspace(0.0, 1.0, k)[1:-1]) if k > 2 else []
-        cameras = [c0, *middle, c1] if middle is not None else [c0, c1]
-        if any(camera_sweep_problem(a, b) for a, b in zip(cameras, cameras[1:], strict=False)):
-            cameras = [c0, c1]
-    keys = np.concatenate([_camera_inputs(c, aspect) for c in cameras]).astype(np.float32)
+    if not cameras:
+        return still
+    keys = np.concatenate([camera_inputs(c, aspect) for c in cameras]).astype(np.float32)
     return {"moving": np.int32(len(cameras)), "keys": keys}

@@ -437,9 +437,13 @@ def scene_at_time(scene: Scene, t: float, limits: Limits = DEFAULT_LIMITS) -> Sc
 
 
 def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]:
-    """What motion blur cannot render yet: only the path integrator draws it, and of what moves while the
-    shutter is open, the camera, spheres and triangle shapes (meshes, rectangles, quads, boxes, tessellated
-    shapes), not ellipsoids or emitters: those are refused by their field, at the first frame where they move."""
+    """What motion blur cannot render yet: only the path integrator draws it; the camera's keys over each frame's
+    shutter, exactly those the worker renders between (`shutter_keys.camera_keys`), must be valid cameras whose
+    chords pass through no degenerate one (refused by camera.shutter, naming the frame); of the shapes that move
+    while the shutter is open, spheres and triangle shapes (meshes, rectangles, quads, boxes, tessellated shapes),
+    not ellipsoids or emitters: those are refused by their field, at the first frame where they move."""
+    from .shutter_keys import camera_keys  # it reads the tracks through this module
+
     if not shutter_open(scene):
         return []
     if scene.integrator.type != "path":
@@ -450,10 +454,10 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     shutter = scene.camera.shutter
     assert shutter is not None
     for frame in animation.frames():
+        keys = camera_keys(scene, frame)
+        if keys.problem:
+            return [f"camera.shutter: at frame {frame} {keys.problem}"]
         a, b = scene_at_time(scene, frame + shutter.open, limits), scene_at_time(scene, frame + shutter.close, limits)
-        sweep = camera_sweep_problem(a.camera, b.camera)
-        if sweep:
-            return [f"camera.shutter: at frame {frame} {sweep}"]
         for i, (s0, s1) in enumerate(zip(a.shapes, b.shapes, strict=True)):
             if np.array_equal(s0.matrix(), s1.matrix()):
                 continue
@@ -461,39 +465,6 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
             if what:
                 return [f"shapes[{i}].transform: at frame {frame} {what}"]
     return []
-
-
-def camera_sweep_problem(c0, c1) -> str | None:
-    """Why the camera cannot sweep from c0 (the shutter's open) to c1 (its close), or None: each sample takes
-    eye, target and up linearly (kernels/camera/camera_motion.cl), so in between the eye may pass through the
-    target, or the gaze through the up direction, although both ends are valid cameras. The gaze g(u) and the
-    up hint h(u) are linear in u: |g|² and |h|² are quadratics, |g × h|² a quartic, each checked at its
-    minima over [0, 1] (the real roots of its derivative, and the ends)."""
-    e0, t0, h0 = (np.asarray(v, np.float64) for v in (c0.eye, c0.target, c0.up))
-    e1, t1, h1 = (np.asarray(v, np.float64) for v in (c1.eye, c1.target, c1.up))
-    ga, gb, ha, hb = t0 - e0, (t1 - e1) - (t0 - e0), h0, h1 - h0
-
-    def at(u: float) -> tuple[np.ndarray, np.ndarray]:
-        return ga + u * gb, ha + u * hb
-
-    # the cross product's components are quadratics c0 + c1 u + c2 u^2; |g x h|^2's derivative is a cubic
-    c0, c1, c2 = np.cross(ga, ha), np.cross(ga, hb) + np.cross(gb, ha), np.cross(gb, hb)
-    quartic = np.sum([np.convolve([c2[k], c1[k], c0[k]], [c2[k], c1[k], c0[k]]) for k in range(3)], axis=0)
-    candidates = [0.0, 1.0]
-    for a, b in ((ga, gb), (ha, hb)):
-        if b @ b > 0:
-            candidates.append(float(np.clip(-(a @ b) / (b @ b), 0.0, 1.0)))
-    for r in np.roots(np.polyder(quartic)) if np.any(quartic[:-1]) else []:
-        if abs(r.imag) < 1e-12 and 0.0 <= r.real <= 1.0:
-            candidates.append(float(r.real))
-    scale = max(1.0, float(np.abs(np.concatenate([ga, ga + gb])).max()))
-    for u in candidates:
-        g, h = at(u)
-        if np.linalg.norm(g) < 1e-9 * scale or np.linalg.norm(h) < 1e-9:
-            return "the camera's eye passes through its target (or its up vector through zero) while the shutter is open"
-        if np.linalg.norm(np.cross(g, h)) < 1e-6 * np.linalg.norm(g) * np.linalg.norm(h):
-            return "the camera's viewing direction passes through its up vector while the shutter is open"
-    return None
 
 
 def motion_problem(s0, s1) -> str | None:

@@ -1,0 +1,201 @@
+"""The camera's keys over an open shutter: the cameras the worker renders between, and what the contract checks.
+
+With ``camera.shutter`` open, a camera animated by its tracks is rendered from K
+**keys**, its look-at inputs at the times u_i = i / (K - 1) of the shutter, each
+sample taking the chord between the two keys around its time
+(kernels/camera/camera_motion.cl). `camera_keys` picks them, once, for both sides:
+the worker uploads them (worker/motion_blur.py: camera_motion) and the contract
+(`timeline.shutter_problems`) refuses a frame whose keys the worker could not
+render, so what is accepted is exactly what is drawn. A pan of half a turn is
+accepted (its 16 keys follow the arc, no chord passes near the eye), while the same
+pan with ``camera.shutter.steps`` 2 is refused (its one chord passes through the
+eye).
+
+K is ``camera.shutter.steps`` or, unset, the fewest keys whose chords stay within
+CHORD_TOLERANCE radians of the camera's path (`camera_steps`), from its inputs at
+PROBE_INTERVALS + 1 even times over the shutter. The constants are shared with the
+moving shapes' steps (worker/motion_blur.py: auto_steps).
+
+This module stands on the scene package only (the service never imports the worker).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from pydantic import ValidationError
+
+from .camera import Camera
+
+if TYPE_CHECKING:
+    from .scene import Scene
+
+# the default number of steps: the fewest for which every moving thing's path stays within CHORD_TOLERANCE of
+# its size (the camera: radians) from the chords between steps, at most AUTO_MAX_STEPS (an explicit
+# camera.shutter.steps: up to 64)
+CHORD_TOLERANCE = 1e-3
+AUTO_MAX_STEPS = 16
+# the times at which the default steps sample a path over the shutter (for its curvature)
+PROBE_INTERVALS = 32
+
+
+@dataclass(frozen=True)
+class CameraKeys:
+    """The camera over frame ``frame``'s open shutter: ``cameras`` its K keys at u_i = i / (K - 1) (empty: it holds
+    still, or the shutter is closed), or ``problem``, why its keys cannot be rendered (then ``cameras`` is empty):
+    a camera over the shutter that its model refuses, or a chord between two keys that passes through a
+    degenerate camera (`camera_sweep_problem`). The problem reads after "at frame F " ("the camera's eye ...")."""
+
+    frame: int
+    cameras: tuple[Camera, ...] = ()
+    problem: str | None = None
+
+    @property
+    def moving(self) -> bool:
+        return bool(self.cameras)
+
+
+def shutter_times(scene: Scene, u, frame: int | None = None) -> np.ndarray:
+    """The scene's times (frames) of the fractions ``u`` of frame ``frame``'s shutter (None: the animation's first
+    frame, the frame of a scene reduced to one, `timeline.scene_at`)."""
+    shutter = scene.camera.shutter
+    assert shutter is not None and scene.animation is not None
+    k = scene.animation.start if frame is None else frame
+    return k + shutter.open + np.asarray(u, np.float64) * (shutter.close - shutter.open)
+
+
+def camera_inputs(cam: Camera, aspect: float) -> np.ndarray:
+    """One key's look-at inputs (kernels/camera/camera_motion.cl), (3, 4) float64: the eye (w: the vertical
+    half-angle, or an orthographic film's half height), the target (w: aperture radius), the up hint (w: focus
+    distance)."""
+    view = 0.5 * cam.film_size(aspect)[1] if cam.type == "orthographic" else float(np.arctan(cam.tan_half_fov(aspect)))
+    thin = cam.type == "thin_lens"
+    aperture, focus = (float(cam.aperture_radius or 0.0), cam.focus_depth()) if thin else (0.0, 0.0)
+    return np.array([[*cam.eye, view], [*cam.target, aperture], [*cam.up, focus]], np.float64)
+
+
+def cameras_at(scene: Scene, u, frame: int | None = None) -> tuple[list[Camera], str | None]:
+    """(the camera at the fractions ``u`` of frame ``frame``'s shutter, from its own tracks (the rest of the scene is
+    not evaluated), each validated by its model; None) — or ([], why the camera at one of these times is not
+    valid). ([], None) where the scene has no camera track."""
+    from .timeline import targets_of, track_values  # timeline imports this module for its contract
+
+    assert scene.animation is not None
+    targets, _ = targets_of(scene)
+    tracks = [(t, tg.field) for t, tg in zip(scene.animation.tracks, targets, strict=True) if tg.owner == ("camera",)]
+    if not tracks:
+        return [], None
+    ts = shutter_times(scene, u, frame)
+    values = [track_values(track, ts) for track, _ in tracks]
+    cam = scene.camera
+    base = {name: getattr(cam, name) for name in type(cam).model_fields}
+    out = []
+    for j, t in enumerate(ts):
+        try:
+            out.append(type(cam).model_validate({**base, **{field: v[j] for (_, field), v in zip(tracks, values, strict=True)}}))
+        except ValidationError as e:
+            why = "; ".join(str(err.get("msg", "")).removeprefix("Value error, ") for err in e.errors()) or str(e)
+            return [], f"the camera at time {float(t):g} (while the shutter is open) is not valid: {why}"
+    return out, None
+
+
+def camera_steps(scene: Scene, rows: np.ndarray) -> int:
+    """The camera's number of keys K over the shutter: ``camera.shutter.steps`` if set, else the fewest
+    (2..AUTO_MAX_STEPS) for which the chords of its look-at inputs between keys stay within CHORD_TOLERANCE
+    radians of their path, from ``rows`` (its inputs at PROBE_INTERVALS + 1 even times, `camera_inputs`).
+    The chord of a path p(u) over a key interval h is off by at most h² max|p''| / 8, so K - 1 = ceil(sqrt(B / (8
+    tol))), with B the largest second difference, as an angle seen from the eye: of the gaze (target - eye) and
+    of the eye itself over the distance to the target, of the up hint over its length, of the field of view's
+    half-angle (an orthographic film's half height: relative), of the focus distance (relative) and the aperture
+    over the focus distance. A camera moving on straight lines (any linear track): B = 0, K = 2; a pan of θ
+    radians over the shutter: B = θ², about 11 θ + 1 keys (60°: 13), as the shapes' turns."""
+    shutter = scene.camera.shutter
+    if shutter is not None and shutter.steps:
+        return int(shutter.steps)
+
+    def bend(x: np.ndarray) -> np.ndarray:
+        d2 = (x[2:] - 2 * x[1:-1] + x[:-2]) * PROBE_INTERVALS**2
+        return np.linalg.norm(d2, axis=1) if d2.ndim > 1 else np.abs(d2)
+
+    eye, view, target, aperture, hint, focus = rows[:, 0, :3], rows[:, 0, 3], rows[:, 1, :3], rows[:, 1, 3], rows[:, 2, :3], rows[:, 2, 3]
+    distance = float(np.linalg.norm(target - eye, axis=1).min())
+    tiny = 1e-12
+    angles = [
+        bend(target - eye).max() / max(distance, tiny),
+        bend(eye).max() / max(distance, tiny),
+        bend(hint).max() / max(float(np.linalg.norm(hint, axis=1).min()), tiny),
+        bend(view).max() / (max(float(view.min()), tiny) if scene.camera.type == "orthographic" else 1.0),
+    ]
+    if focus.min() > 0:
+        angles += [bend(focus).max() / float(focus.min()), bend(aperture).max() / float(focus.min())]
+    need = max(angles)
+    k = int(np.ceil(np.sqrt(need / (8 * CHORD_TOLERANCE)) - 1e-9)) + 1 if need > 0 else 2
+    return int(min(max(k, 2), AUTO_MAX_STEPS))
+
+
+def camera_keys(scene: Scene, frame: int | None = None) -> CameraKeys:
+    """The camera's keys over frame ``frame``'s open shutter (None: the animation's first frame, as for a scene
+    reduced to one frame), or the problem that keeps them from being rendered (`CameraKeys`).
+
+    The camera holds still (no keys) when the shutter is closed, it has no track, or its inputs are the same at
+    every probe time (a swing out and back within the shutter moves). Otherwise K = `camera_steps` keys, the
+    camera at u_i = i / (K - 1), and every chord between consecutive keys is checked by `camera_sweep_problem`."""
+    shutter = scene.camera.shutter
+    animation = scene.animation
+    k = (animation.start if frame is None else frame) if animation is not None else 0
+    if shutter is None or shutter.close <= shutter.open or animation is None or not animation.tracks:
+        return CameraKeys(k)
+    aspect = scene.film.width / scene.film.height
+    probes, problem = cameras_at(scene, np.linspace(0.0, 1.0, PROBE_INTERVALS + 1), k)
+    if problem:
+        return CameraKeys(k, problem=problem)
+    if not probes:
+        return CameraKeys(k)
+    rows = np.stack([camera_inputs(c, aspect) for c in probes])
+    if np.all(rows == rows[0]) and probes[0] == probes[-1]:  # (fields the keys do not carry, near and far: the ends')
+        return CameraKeys(k)
+    steps = camera_steps(scene, rows)
+    cameras, problem = cameras_at(scene, np.linspace(0.0, 1.0, steps), k)
+    if problem:
+        return CameraKeys(k, problem=problem)
+    for i, (a, b) in enumerate(zip(cameras, cameras[1:], strict=False)):
+        sweep = camera_sweep_problem(a, b)
+        if sweep:
+            where = "" if steps == 2 else f" (between its keys {i} and {i + 1} of {steps})"
+            return CameraKeys(k, problem=sweep + where)
+    return CameraKeys(k, tuple(cameras))
+
+
+def camera_sweep_problem(c0: Camera, c1: Camera) -> str | None:
+    """Why the camera cannot sweep from key c0 to key c1, or None: each sample takes eye, target and up linearly
+    between the keys around its time (kernels/camera/camera_motion.cl), so in between the eye may pass through the
+    target, or the gaze through the up direction, although both keys are valid cameras. The gaze g(u) and the
+    up hint h(u) are linear in u: |g|² and |h|² are quadratics, |g × h|² a quartic, each checked at its
+    minima over [0, 1] (the real roots of its derivative, and the ends)."""
+    e0, t0, h0 = (np.asarray(v, np.float64) for v in (c0.eye, c0.target, c0.up))
+    e1, t1, h1 = (np.asarray(v, np.float64) for v in (c1.eye, c1.target, c1.up))
+    ga, gb, ha, hb = t0 - e0, (t1 - e1) - (t0 - e0), h0, h1 - h0
+
+    def at(u: float) -> tuple[np.ndarray, np.ndarray]:
+        return ga + u * gb, ha + u * hb
+
+    # the cross product's components are quadratics c0 + c1 u + c2 u^2; |g x h|^2's derivative is a cubic
+    q0, q1, q2 = np.cross(ga, ha), np.cross(ga, hb) + np.cross(gb, ha), np.cross(gb, hb)
+    quartic = np.sum([np.convolve([q2[k], q1[k], q0[k]], [q2[k], q1[k], q0[k]]) for k in range(3)], axis=0)
+    candidates = [0.0, 1.0]
+    for a, b in ((ga, gb), (ha, hb)):
+        if b @ b > 0:
+            candidates.append(float(np.clip(-(a @ b) / (b @ b), 0.0, 1.0)))
+    for r in np.roots(np.polyder(quartic)) if np.any(quartic[:-1]) else []:
+        if abs(r.imag) < 1e-12 and 0.0 <= r.real <= 1.0:
+            candidates.append(float(r.real))
+    scale = max(1.0, float(np.abs(np.concatenate([ga, ga + gb])).max()))
+    for u in candidates:
+        g, h = at(u)
+        if np.linalg.norm(g) < 1e-9 * scale or np.linalg.norm(h) < 1e-9:
+            return "the camera's eye passes through its target (or its up vector through zero) while the shutter is open"
+        if np.linalg.norm(np.cross(g, h)) < 1e-6 * np.linalg.norm(g) * np.linalg.norm(h):
+            return "the camera's viewing direction passes through its up vector while the shutter is open"
+    return None
