@@ -341,3 +341,18 @@ def test_bad_shutter_steps_are_a_422_over_http(api_farm):  # noqa: F811
         r = http.post("/v1/jobs", json=d)
     assert r.status_code == 422, r.text
     assert any(e.startswith("camera.shutter.steps") for e in r.json()["errors"]), r.json()
+
+
+def test_camera_keys_through_a_degenerate_camera_are_a_422_naming_the_shutter_over_http(api_farm):  # noqa: F811
+    """A half-turn pan is accepted by the API (its default keys follow the arc); with two keys (the chord through
+    the eye) it is a 422 naming camera.shutter and the frame (tests/test_camera_keys_contract.py)."""
+    import httpx
+
+    from tests.test_camera_motion_steps import panning
+
+    with httpx.Client(base_url=api_farm.url, timeout=30) as http:
+        r = http.post("/v1/jobs", json=panning(1, degrees=180))
+        assert r.status_code == 201, r.text
+        r = http.post("/v1/jobs", json=panning(1, degrees=180, steps=2))
+    assert r.status_code == 422, r.text
+    assert any(e.startswith("camera.shutter: at frame 2 the camera's eye passes through its target") for e in r.json()["errors"]), r.json()

@@ -19,9 +19,10 @@ straight-line tracks (the two-step camera's bits): service/scene/shutter_keys.py
 own curvature, for the worker and the contract alike. A triangle shape (mesh,
 rectangle, quad, box, any tessellated shape) whose transform differs over the shutter
 moves its triangles rigidly with it: the frame's world triangles are carried to each step
-by the step's transform times the inverse of the frame's (`moving_triangles`). What else
-might move over the shutter (ellipsoids, emitters) the contract refuses
-(`timeline.shutter_problems`).
+by the step's transform times the inverse of the frame's (`moving_triangles`). A moving
+ellipsoid (a sphere whose transform scales unevenly) is a moving sphere with its map A at
+each step, linear between them (`moving_spheres`). What else might move over the shutter
+(emitters, disks) the contract refuses (`timeline.shutter_problems`).
 """
 
 from __future__ import annotations
@@ -174,11 +175,13 @@ def _ends(scene: Scene, ends: Ends | Literal[False]) -> Ends:
 
 def moving_spheres(scene: Scene, ends: Ends | Literal[False] = False) -> MovingSpheres:
     """The spheres of the scene (indices among its spheres, in shape order) that move while the shutter is open,
-    their centres and radii at every step. ``ends``: `shutter_steps(scene)` if already evaluated."""
+    their centres and radii at every step, and the maps A = M_step r (x = c + A u) of those that are ellipsoids at
+    some step (a transform that scales unevenly: kernels/geometry/ellipsoid_intersector.cl intersects them at the
+    ray's time). ``ends``: `shutter_steps(scene)` if already evaluated."""
     steps = _ends(scene, ends)
     if steps is None:
         return MovingSpheres.none()
-    index, centres, radii = [], [], []
+    index, centres, radii, maps, mapped = [], [], [], [], []
     n = 0
     for si, shape in enumerate(scene.shapes):
         if not isinstance(shape, Sphere):
@@ -187,11 +190,22 @@ def moving_spheres(scene: Scene, ends: Ends | Literal[False] = False) -> MovingS
         if m is not None:
             index.append(n)
             centres.append(np.einsum("kij,j->ki", m[:, :3, :3], np.asarray(shape.center, np.float64)) + m[:, :3, 3])
-            radii.append(shape.radius * np.linalg.svd(m[:, :3, :3], compute_uv=False).max(axis=1))
+            s = np.linalg.svd(m[:, :3, :3], compute_uv=False)  # (K, 3)
+            radii.append(shape.radius * s.max(axis=1))
+            maps.append(m[:, :3, :3] * shape.radius)
+            mapped.append(bool(np.any(s.max(axis=1) - s.min(axis=1) > 1e-6 * s.max(axis=1))))  # as Sphere.is_ellipsoid
         n += 1
     if not index:
         return MovingSpheres.none()
-    return MovingSpheres(np.asarray(index, np.int64), np.stack(centres, 1), np.stack(radii, 1), np.asarray(steps.times, np.float64))
+    ellipsoids = np.asarray(mapped, bool)
+    return MovingSpheres(
+        np.asarray(index, np.int64),
+        np.stack(centres, 1),
+        np.stack(radii, 1),
+        np.asarray(steps.times, np.float64),
+        maps=np.stack(maps, 1) if ellipsoids.any() else None,
+        mapped=ellipsoids if ellipsoids.any() else None,
+    )
 
 
 def moving_triangles(

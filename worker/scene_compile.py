@@ -744,8 +744,11 @@ def compile_scene(
     moving = moving_spheres(scene, ends)
     if len(moving):  # their normals come with the hit (at the ray's time), as an ellipsoid's
         sphere_info_a[moving.index, 3] |= PRIM_FLAG_ELLIPSOID
+    still = ~np.isin(np.asarray(ell_index, np.int64), moving.index)  # a moving ellipsoid is one of the moving spheres
     ellipsoids = Ellipsoids(
-        np.asarray(ell_index, np.int64), np.asarray(ell_centre).reshape(-1, 3), np.asarray(ell_matrix).reshape(-1, 3, 3)
+        np.asarray(ell_index, np.int64)[still],
+        np.asarray(ell_centre).reshape(-1, 3)[still],
+        np.asarray(ell_matrix).reshape(-1, 3, 3)[still],
     )
     # every asset is read before the BVH starts: a bad one fails the scene without a build to wait for
     envmap = environment_image(scene, assets, max_texture_texels)

@@ -26,7 +26,8 @@
   (kernels/geometry/ellipsoid_intersector.cl; worker/bvh/ellipsoids.py).
   A segment of a sphere that moves while the shutter is open (one of K - 1 over
   the shutter's K time steps, worker/motion_blur.py) is such a lane too, with a
-  `MOVING_SPHERE` record (the record's word 15 says which), and so is a
+  `MOVING_SPHERE` record (the record's word 15 says which; a moving ellipsoid's goes on as
+  `MOVING_ELLIPSOID`, its maps at the segment's two steps), and so is a
   segment of a triangle that moves while the shutter is open: the sphere tree is the tree of
   primitives with boxes of their own, and a moving triangle's segment is a lane of it over
   the union of its boxes at the segment's two steps, with a `MOVING_TRIANGLE` record
@@ -69,10 +70,19 @@ ELLIPSOID = Rows(
 )
 MOVING_SPHERE = Rows(
     "MSP",
-    ("c_x", "c_y", "c_z", "d_x", "d_y", "d_z", "r0", "r1", "tolbase", "t_lo", "t_hi", "t_inv", "id", "pad0", "pad1", "kind"),
+    ("c_x", "c_y", "c_z", "d_x", "d_y", "d_z", "r0", "r1", "tolbase", "t_lo", "t_hi", "t_inv", "id", "mapped", "pad1", "kind"),
     doc="one moving sphere segment's record (words): centre at the segment's first time step, its displacement to "
     "its second, the radii at both (linear in between), tolerance base, the segment's time interval [t_lo, t_hi) "
-    "over the shutter and 1 / its width, the sphere's index (int bits), kind LANE_MOVING_SPHERE",
+    "over the shutter and 1 / its width, the sphere's index (int bits), mapped (1: a moving ellipsoid, whose "
+    "record goes on as MOVING_ELLIPSOID's), kind LANE_MOVING_SPHERE",
+)
+_MAP = tuple(f"a{i}{j}" for i in range(3) for j in range(3))
+MOVING_ELLIPSOID = Rows(
+    "MEL",
+    (*MOVING_SPHERE.rows, *_MAP, *(f"d{a}" for a in _MAP), "pad2", "pad3"),
+    doc="one moving ellipsoid segment's record (words): a MOVING_SPHERE record with mapped 1 (the radii unused), "
+    "then the map A from the unit sphere (x = c + A u) at the segment's first time step, row-major, and its change "
+    "to its second (linear in between, as the centre)",
 )
 MOVING_TRIANGLE = Rows(
     "MTR",
@@ -111,4 +121,4 @@ CONSTANTS = Constants(
     "BVH node and leaf-code constants",
 )
 
-FAMILY = (NODE, TRIANGLE, PARALLELOGRAM, SPHERE, ELLIPSOID, MOVING_SPHERE, MOVING_TRIANGLE, DISK, LANE_RECORDS, LEAF_KINDS, CONSTANTS)
+FAMILY = (NODE, TRIANGLE, PARALLELOGRAM, SPHERE, ELLIPSOID, MOVING_SPHERE, MOVING_ELLIPSOID, MOVING_TRIANGLE, DISK, LANE_RECORDS, LEAF_KINDS, CONSTANTS)

@@ -440,8 +440,9 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     """What motion blur cannot render yet: only the path integrator draws it; the camera's keys over each frame's
     shutter, exactly those the worker renders between (`shutter_keys.camera_keys`), must be valid cameras whose
     chords pass through no degenerate one (refused by camera.shutter, naming the frame); of the shapes that move
-    while the shutter is open, spheres and triangle shapes (meshes, rectangles, quads, boxes, tessellated shapes),
-    not ellipsoids or emitters: those are refused by their field, at the first frame where they move."""
+    while the shutter is open, spheres and ellipsoids and triangle shapes (meshes, rectangles, quads, boxes,
+    tessellated shapes), not disks or emitters: those are refused by their field, at the first frame where they
+    move."""
     from .shutter_keys import camera_keys  # it reads the tracks through this module
 
     if not shutter_open(scene):
@@ -475,8 +476,6 @@ def motion_problem(s0, s1) -> str | None:
         if s0.is_emitter() or s1.is_emitter():
             return f"an emitting {s0.type} moves while the shutter is open; moving lights are not blurred (yet)"
         return None
-    if s0.is_ellipsoid() or s1.is_ellipsoid():
-        return "an ellipsoid moves while the shutter is open; motion blur moves round spheres only (yet)"
-    if s0.is_emitter():
+    if s0.is_emitter():  # (an ellipsoid moves as a sphere does, with its map: worker/motion_blur.py moving_spheres)
         return "an emitting sphere moves while the shutter is open; moving lights are not blurred (yet)"
     return None

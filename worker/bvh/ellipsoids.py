@@ -72,12 +72,16 @@ class MovingSpheres:
     """The spheres that move while the shutter is open (``index`` into the sphere array): their centres
     ``centres`` (K, k, 3) and radii ``radii`` (K, k) at the shutter's K time steps ``times`` (K,) (fractions of
     the shutter, 0 .. 1), linear from one step to the next. Each sphere is K - 1 segment primitives of the sphere
-    tree: the sphere's own lane holds its first segment, `later_segments` are appended."""
+    tree: the sphere's own lane holds its first segment, `later_segments` are appended. ``maps`` (K, k, 3, 3) or
+    None: the moving ellipsoids' maps A at every step (x = c + A u, |u| = 1; linear between steps, as the centres),
+    ``mapped`` (k,) which spheres are ellipsoids (the others' maps are not read)."""
 
     index: np.ndarray
     centres: np.ndarray
     radii: np.ndarray
     times: np.ndarray
+    maps: np.ndarray | None = None
+    mapped: np.ndarray | None = None
 
     @classmethod
     def none(cls) -> MovingSpheres:
@@ -101,13 +105,24 @@ class MovingSpheres:
     def c1(self) -> np.ndarray:
         return self.centres[-1]
 
+    def _mapped(self) -> np.ndarray:
+        return np.zeros(len(self), bool) if self.mapped is None or self.maps is None else np.asarray(self.mapped, bool)
+
     def segment_boxes(self, j: int) -> tuple[np.ndarray, np.ndarray]:
         """The union of the boxes at segment j's two steps (it bounds the sphere at every time between, the
-        motion being linear there), rounded outward to float32."""
+        motion being linear there; an ellipsoid's box half size |A(s)^T e_i| is convex in s), rounded outward
+        to float32."""
         c0, c1 = self.centres[j], self.centres[j + 1]
-        r0, r1 = self.radii[j][:, None], self.radii[j + 1][:, None]
-        lo = np.minimum(c0 - r0, c1 - r1) - 1e-6 * np.maximum(r0, r1)
-        hi = np.maximum(c0 + r0, c1 + r1) + 1e-6 * np.maximum(r0, r1)
+        e0 = np.repeat(np.asarray(self.radii[j], np.float64)[:, None], 3, axis=1)
+        e1 = np.repeat(np.asarray(self.radii[j + 1], np.float64)[:, None], 3, axis=1)
+        mapped = self._mapped()
+        if mapped.any():
+            assert self.maps is not None
+            e0[mapped] = np.sqrt((np.asarray(self.maps[j], np.float64)[mapped] ** 2).sum(axis=2))
+            e1[mapped] = np.sqrt((np.asarray(self.maps[j + 1], np.float64)[mapped] ** 2).sum(axis=2))
+        slack = 1e-6 * np.maximum(e0, e1).max(axis=1, keepdims=True)
+        lo = np.minimum(c0 - e0, c1 - e1) - slack
+        hi = np.maximum(c0 + e0, c1 + e1) + slack
         return np.nextafter(lo.astype(np.float32), np.float32(-np.inf)), np.nextafter(hi.astype(np.float32), np.float32(np.inf))
 
     def boxes(self) -> tuple[np.ndarray, np.ndarray]:
@@ -115,21 +130,34 @@ class MovingSpheres:
         return self.segment_boxes(0)
 
     def segment_records(self, j: int) -> np.ndarray:
-        """(k, REC_WORDS) float32 (kernels/layout/bvh.py: MOVING_SPHERE) of segment j: the centre at its first step,
-        the displacement to its second, both radii, its time interval and the sphere's index."""
-        rec = np.zeros((len(self), REC_WORDS), np.float32)
+        """(k, words) float32 (kernels/layout/bvh.py: MOVING_SPHERE; MOVING_ELLIPSOID's words where any sphere is an
+        ellipsoid) of segment j: the centre at its first step, the displacement to its second, both radii, its time
+        interval and the sphere's index; an ellipsoid's maps at both steps, mapped 1 and the tolerance base of the
+        unit-sphere test in object space (as a still ellipsoid's, with the largest |A^-1| of the ends and the middle)."""
+        mapped = self._mapped()
+        words = len(layout.MOVING_ELLIPSOID.rows) if mapped.any() else REC_WORDS
+        rec = np.zeros((len(self), words), np.float32)
         if not len(self):
             return rec
-        w = {name: i for i, name in enumerate(layout.MOVING_SPHERE.rows)}
+        w = {name: i for i, name in enumerate(layout.MOVING_ELLIPSOID.rows)}
         c0, c1, r0, r1 = self.centres[j], self.centres[j + 1], self.radii[j], self.radii[j + 1]
         rec[:, w["c_x"] : w["c_x"] + 3] = c0
         rec[:, w["d_x"] : w["d_x"] + 3] = np.asarray(c1, np.float64) - c0
         rec[:, w["r0"]], rec[:, w["r1"]] = r0, r1
         r = np.maximum(r0, r1)
-        rec[:, w["tolbase"]] = r * (r + np.maximum(np.abs(c0).max(axis=1), np.abs(c1).max(axis=1)))
+        reach = np.maximum(np.abs(c0).max(axis=1), np.abs(c1).max(axis=1))
+        rec[:, w["tolbase"]] = r * (r + reach)
         rec[:, w["t_lo"] : w["t_lo"] + 3] = segment_interval(self.times, j)
         rec[:, w["id"]] = np.asarray(self.index, np.int32).view(np.float32)
         rec[:, w["kind"]] = layout.LANE_RECORDS["LANE_MOVING_SPHERE"]
+        if mapped.any():
+            assert self.maps is not None
+            a0, a1 = np.asarray(self.maps[j], np.float64)[mapped], np.asarray(self.maps[j + 1], np.float64)[mapped]
+            rec[mapped, w["mapped"]] = 1.0
+            rec[mapped, w["a00"] : w["a00"] + 9] = a0.reshape(-1, 9)
+            rec[mapped, w["da00"] : w["da00"] + 9] = (a1 - a0).reshape(-1, 9)
+            inverse = max_inverse_norm(a0, a1)
+            rec[mapped, w["tolbase"]] = 1.0 + reach[mapped] * inverse
         return rec
 
     def records(self) -> np.ndarray:
@@ -145,6 +173,16 @@ class MovingSpheres:
         boxes = [self.segment_boxes(j) for j in segments]
         lo, hi = np.concatenate([b[0] for b in boxes]), np.concatenate([b[1] for b in boxes])
         return (lo, hi), np.concatenate([self.segment_records(j) for j in segments])
+
+
+def max_inverse_norm(a0: np.ndarray, a1: np.ndarray) -> np.ndarray:
+    """(k,) the largest spectral norm of A(s)^-1 over s in {0, 1/2, 1}, A(s) = a0 + s (a1 - a0), each (k, 3, 3): the
+    chord of a turn shrinks A in the middle (by cos(θ / 2) for a turn of θ)."""
+    out = np.zeros(len(a0))
+    for s in (0.0, 0.5, 1.0):
+        a = a0 + s * (a1 - a0)
+        out = np.maximum(out, 1.0 / np.linalg.svd(a, compute_uv=False).min(axis=1))
+    return out
 
 
 def segment_interval(times: np.ndarray, j: int) -> np.ndarray:
