@@ -1,0 +1,187 @@
+"""Moving ellipsoids under an open shutter (worker/motion_blur.py: moving_spheres' maps, worker/bvh/ellipsoids.py:
+MovingSpheres, kernels/geometry/ellipsoid_intersector.cl: a mapped MOVING_SPHERE record).
+
+* Rays at random times hit what float64 brute force over the piecewise-linear motion (centre and map A linear
+  between steps) hits: the distance, the sphere and the world normal A(s)^-T u; round moving spheres in the same
+  records keep theirs; the segments' boxes hold the ellipsoid at and between their steps.
+* An ellipsoid that spins and slides over the shutter converges to the average of stills at evenly spaced times
+  (the block error falls with spp, well below the sharp frame's), the same tiled and untiled.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from geometry_kernels import device
+
+import kernels
+from service.scene import validate_scene
+from service.scene.timeline import scene_at, scene_at_time
+from tests.image_blocks import blocks
+from tests.test_ellipsoid import oct_decode, random_maps
+from tests.test_motion_blur_mesh import TRACE_AT
+from tests.test_motion_steps import piecewise
+from worker.bvh.build import EMPTY_REF
+from worker.bvh.ellipsoids import MovingSpheres
+from worker.geometry import GeometryBuffers
+from worker.render import render_frame
+
+FRAME = 2
+
+
+def spinning_ellipsoids(rng, n=24, k=4, round_every=4):
+    """n random ellipsoids turning about z by up to ±1.2 rad over the shutter and sliding, at k steps (linear between,
+    as the device takes them); every ``round_every``-th is a round sphere moving without a map."""
+    c, a = random_maps(rng, n)
+    c *= 0.6
+    angle, slide = rng.uniform(-1.2, 1.2, n), rng.uniform(-1.0, 1.0, (n, 3))
+    u = np.linspace(0, 1, k)
+    maps, centres = [], []
+    for s in u:
+        cs, sn = np.cos(angle * s), np.sin(angle * s)
+        rot = np.zeros((n, 3, 3))
+        rot[:, 0, 0] = rot[:, 1, 1] = cs
+        rot[:, 0, 1], rot[:, 1, 0] = -sn, sn
+        rot[:, 2, 2] = 1
+        maps.append(rot @ a)
+        centres.append(c + s * slide)
+    maps_a, centres_a = np.stack(maps), np.stack(centres)
+    mapped = np.arange(n) % round_every != 0
+    radius = np.sqrt((a**2).sum(2)).max(1)
+    maps_a[:, ~mapped] = radius[~mapped, None, None] * np.eye(3)  # the round ones: x = c + r u
+    radii = np.broadcast_to(radius, (k, n)).copy()
+    spheres = np.concatenate([c, radius[:, None]], 1).astype(np.float32)
+    return spheres, MovingSpheres(np.arange(n), centres_a, radii, u, maps=maps_a, mapped=mapped)
+
+
+def reference(o, d, centres, maps):
+    """float64: (t of the nearest hit ahead per ellipsoid (inf: miss), the world normal there per ellipsoid, and
+    cos of the angle between the ray and that normal) for one ray."""
+    inv = np.linalg.inv(maps)
+    f = np.einsum("kij,kj->ki", inv, o[None] - centres)
+    g = np.einsum("kij,j->ki", inv, d)
+    a, b, c = (g * g).sum(-1), (f * g).sum(-1), (f * f).sum(-1) - 1
+    disc = b * b - a * c
+    sq = np.sqrt(np.maximum(disc, 0))
+    t0, t1 = (-b - sq) / a, (-b + sq) / a
+    t = np.where(disc >= 0, np.where(t0 > 1e-9, t0, np.where(t1 > 1e-9, t1, np.inf)), np.inf)
+    surface = f + np.where(np.isfinite(t), t, 0)[:, None] * g
+    normal = np.einsum("kji,kj->ki", inv, surface)
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
+    cos = np.abs(normal @ d) / np.linalg.norm(d)
+    return t, normal, cos
+
+
+def test_rays_at_random_times_hit_what_brute_force_hits():
+    import pyopencl as cl
+
+    rng = np.random.default_rng(11)
+    spheres, ms = spinning_ellipsoids(rng)
+    dev = device()
+    geo = GeometryBuffers.build(np.zeros((0, 3, 3), np.float32), spheres, moving_spheres=ms).upload(dev)
+    n = 1500
+    times = rng.uniform(0, 1, n).astype(np.float32)
+    o = (rng.uniform(-8, 8, (n, 3))).astype(np.float32)
+    aim = piecewise(ms.centres, 0.5)[rng.integers(0, len(ms), n)] + rng.normal(size=(n, 3)) * 0.6
+    d = ((aim - o) * rng.uniform(0.3, 3.0, (n, 1))).astype(np.float32)
+    org = np.concatenate([o, np.full((n, 1), 3.0e38, np.float32)], 1)
+    dirs = np.concatenate([d, times[:, None]], 1)
+    mf = cl.mem_flags
+    ob = cl.Buffer(dev.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=org)
+    db = cl.Buffer(dev.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=dirs)
+    out, occ = np.empty((n, 4), np.float32), np.empty(n, np.int32)
+    outb, occb = cl.Buffer(dev.ctx, mf.WRITE_ONLY, out.nbytes), cl.Buffer(dev.ctx, mf.WRITE_ONLY, occ.nbytes)
+    prog = dev.program(kernels.source_from_text(TRACE_AT), tuple(geo.kernel_args.build_options))
+    size = (dev.global_size(n),), (dev.local_size,)
+    cl.Kernel(prog, "trace_at")(dev.queue, *size, *geo.kernel_args, ob, db, np.int32(n), outb, occb)
+    cl.enqueue_copy(dev.queue, out, outb)
+    cl.enqueue_copy(dev.queue, occ, occb)
+    prim = out[:, 3].copy().view(np.int32)
+    checked, hits = 0, {True: 0, False: 0}
+    for q in range(n):
+        u = float(times[q])
+        t, normal, cos = reference(o[q].astype(np.float64), d[q].astype(np.float64), piecewise(ms.centres, u), piecewise(ms.maps, u))
+        order = np.argsort(t)
+        best, second = t[order[0]], t[order[1]]
+        if np.isfinite(best) and (second < best * (1 + 1e-3) or cos[order[0]] < 0.05):
+            continue  # grazing or a near tie: either answer is right
+        checked += 1
+        hit = bool(np.isfinite(best))
+        assert (prim[q] != EMPTY_REF) == hit and bool(occ[q]) == hit, (q, u, prim[q], best)
+        if not hit:
+            continue
+        i = int(order[0])
+        assert prim[q] == -i - 1, (q, u, prim[q], i)
+        np.testing.assert_allclose(out[q, 0], best, rtol=2e-4)
+        got = oct_decode(np.float64(out[q, 1]), np.float64(out[q, 2]))
+        assert got @ normal[i] > 1 - 1e-4, (q, i, got, normal[i])
+        hits[bool(ms.mapped[i])] += 1
+    assert checked > 0.85 * n and hits[True] > 200 and hits[False] > 30, (checked, hits)
+
+
+def test_segment_boxes_hold_the_ellipsoid_between_their_steps():
+    rng = np.random.default_rng(12)
+    _, ms = spinning_ellipsoids(rng, k=3)
+    unit = rng.normal(size=(400, 3))
+    unit /= np.linalg.norm(unit, axis=1, keepdims=True)
+    for j in range(len(ms.times) - 1):
+        lo, hi = ms.segment_boxes(j)
+        for s in np.linspace(0, 1, 9):
+            c = ms.centres[j] + s * (ms.centres[j + 1] - ms.centres[j])
+            a = ms.maps[j] + s * (ms.maps[j + 1] - ms.maps[j])
+            points = c[:, None] + np.einsum("kij,pj->kpi", a, unit)
+            assert np.all(points >= lo[:, None]) and np.all(points <= hi[:, None])
+
+
+def q_z(degrees: float) -> list[float]:
+    h = np.radians(degrees) / 2
+    return [0.0, 0.0, float(np.sin(h)), float(np.cos(h))]
+
+
+def spinning(spp: int, shutter=(-0.5, 0.5), tile: int = 32, seed: int = 5) -> dict:
+    """A cigar-shaped ellipsoid turning 60° about the view axis per frame and sliding right, in front of a wall; the
+    shutter [-0.5, 0.5] of frame 2 sees 60° of its turn."""
+    keys = [{"frame": f, "value": {"translate": [0.4 * (f - 2), 0, 0], "rotate": q_z(60 * (f - 2)), "scale": [1.4, 0.35, 0.35]}} for f in (1, 2, 3)]
+    return {
+        "camera": {"eye": [0, 0, 5], "target": [0, 0, 0], "fov": 40, "shutter": {"open": shutter[0], "close": shutter[1]}},
+        "film": {"width": 32, "height": 32, "tile_size": tile, "filter": {"type": "box", "radius": 0.5}},
+        "integrator": {"type": "path", "spp": spp, "max_depth": 2, "seed": seed},
+        "shapes": [
+            {"type": "sphere", "radius": 1.0, "transform": [{"scale": [1.4, 0.35, 0.35]}], "material": {"type": "diffuse", "reflectance": [0.8, 0.4, 0.2]}},
+            {"type": "rectangle", "transform": [{"scale": 3}, {"translate": [0, 0, -1]}]},
+        ],
+        "lights": [{"type": "environment", "radiance": 1.0}, {"type": "point", "position": [1, 2, 3], "intensity": 6}],
+        "animation": {"start": 1, "end": 3, "tracks": [{"target": "shapes[0].transform", "keys": keys}]},
+    }
+
+
+def render(d: dict) -> np.ndarray:
+    return render_frame(scene_at(validate_scene(d), FRAME))[0].rgba.astype(np.float64)
+
+
+@pytest.fixture(scope="module")
+def stills() -> np.ndarray:
+    scene = validate_scene(spinning(8, shutter=(0.0, 0.0)))
+    out = []
+    for j in range(24):
+        still = scene_at_time(scene, FRAME - 0.5 + (j + 0.5) / 24).model_copy(update={"animation": None})
+        still = still.model_copy(update={"integrator": still.integrator.model_copy(update={"seed": 100 + j})})
+        out.append(render_frame(still)[0].rgba.astype(np.float64))
+    return np.mean(out, axis=0)
+
+
+def test_a_spinning_ellipsoid_converges_to_the_average_of_stills(stills):
+    ref = blocks(stills[..., :3], 4)
+
+    def error(image: np.ndarray) -> float:
+        return float(np.abs(blocks(image[..., :3], 4) - ref).mean())
+
+    sharp = error(render(spinning(64, shutter=(0.0, 0.0))))
+    coarse, fine = error(render(spinning(32))), error(render(spinning(256)))
+    # measured (32 / 256 spp against 24 stills at 8 spp): 0.0051 / 0.0029, the sharp frame 0.0086
+    assert fine < 0.75 * coarse and fine < 0.5 * sharp, (coarse, fine, sharp)
+
+
+def test_a_spinning_ellipsoid_is_the_same_tiled_and_untiled():
+    image = render(spinning(8))
+    assert np.array_equal(image, render(spinning(8, tile=8)))
