@@ -1,7 +1,7 @@
 """The cost of motion blur: the same scene rendered with the shutter closed and open.
 
 ``python -m bench.motion_blur [--triangles 100000] [--spheres 400] [--spp 16] [--size 128] [--rounds 2] [--travel 0.2]
-[--steps 2,4,8,16] [--cases still,blur,pan,mstill,mesh,turn]``
+[--steps 2,4,8,16] [--cases still,blur,pan,mstill,mesh,turn,ellipsoids]``
 
 The scene: a static mesh of about ``--triangles`` triangles (a finely cut
 terrain-like sheet, the background) and ``--spheres`` spheres that move across
@@ -20,6 +20,10 @@ the path integrator in process (worker.render.render_frame), interleaved rounds:
   shutter (its target on a circle around the eye, catmull_rom keys): its default keys (13:
   worker/motion_blur.py camera_steps) and two (``camera.shutter.steps`` 2, the chord);
   the ratio ``turn/turn@2`` is what the camera's K keys cost.
+* ``estill`` and ``eblur`` (case ``ellipsoids``): the spheres stretched into ellipsoids (scale 1.6, 0.5, 0.5 in
+  their transform) moving as in ``blur``, with the shutter closed and open: each is a mapped moving-sphere
+  lane (its map A at the segment's ends, inverted at the ray's time); ``eblur/blur`` is what the map costs
+  over a round moving sphere, ``eblur/estill`` what the blur costs over still ellipsoids.
 
 * ``mstill`` and ``mesh``: the spheres held still and the ≥100k-triangle sheet moving
   (a transform track: it slides by ``--travel`` (0.2, about 5.6 of its cells) and
@@ -71,6 +75,7 @@ def scene(
     travel: float = 0.2,
     steps: int | None = None,
     turn: float = 0.0,
+    ellipsoids: bool = False,
 ) -> dict:
     """The benchmark's scene: the spheres move (pan and mesh False), or they hold still and the camera pans
     (pan True) or the sheet moves (mesh True: it slides by ``travel`` and turns by 10 ``travel`` degrees over the
@@ -88,6 +93,10 @@ def scene(
                 "keys": [{"frame": 1, "value": {"translate": (-v).tolist()}}, {"frame": 3, "value": {"translate": v.tolist()}}],
             }
         )
+        if ellipsoids:  # the same motion, stretched (the scale about the sphere's centre: its centre stays)
+            for key in tracks[-1]["keys"]:
+                t = np.asarray(key["value"]["translate"]) + np.asarray(c) - np.asarray(c) * [1.6, 0.5, 0.5]
+                key["value"] = {"translate": t.tolist(), "scale": [1.6, 0.5, 0.5]}
     if pan:
         tracks = [
             {"target": "camera.eye", "keys": [{"frame": 1, "value": [-0.6, 0, 8]}, {"frame": 3, "value": [0.6, 0.3, 7.6]}]},
@@ -137,11 +146,11 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--travel", type=float, default=0.2, help="how far the sheet slides over the shutter (mesh cases)")
     ap.add_argument("--steps", default="", help="comma-separated K for the moving sheet (camera.shutter.steps), e.g. 2,4,8,16")
-    ap.add_argument("--cases", default="still,blur,pan,mstill,mesh", help="which cases to render (comma-separated; also: turn)")
+    ap.add_argument("--cases", default="still,blur,pan,mstill,mesh", help="which cases to render (comma-separated; also: turn, ellipsoids)")
     a = ap.parse_args()
     wanted = set(a.cases.split(","))
-    cases: list[tuple[str, tuple[float, float], bool, bool, int | None, float]] = [
-        (name, sh, pan, mesh, None, 0.0)
+    cases: list[tuple[str, tuple[float, float], bool, bool, int | None, float, bool]] = [
+        (name, sh, pan, mesh, None, 0.0, False)
         for name, sh, pan, mesh in (
             ("still", (0.0, 0.0), False, False),
             ("blur", (-0.5, 0.5), False, False),
@@ -152,12 +161,14 @@ def main() -> None:
         if name in wanted and not (name == "mesh" and a.steps)
     ]
     if a.steps and "mesh" in wanted:
-        cases += [(f"mesh@{k}", (-0.5, 0.5), False, True, int(k), 0.0) for k in a.steps.split(",")]
+        cases += [(f"mesh@{k}", (-0.5, 0.5), False, True, int(k), 0.0, False) for k in a.steps.split(",")]
     if "turn" in wanted:
-        cases += [("turn", (-0.5, 0.5), False, False, None, 60.0), ("turn@2", (-0.5, 0.5), False, False, 2, 60.0)]
+        cases += [("turn", (-0.5, 0.5), False, False, None, 60.0, False), ("turn@2", (-0.5, 0.5), False, False, 2, 60.0, False)]
+    if "ellipsoids" in wanted:
+        cases += [("estill", (0.0, 0.0), False, False, None, 0.0, True), ("eblur", (-0.5, 0.5), False, False, None, 0.0, True)]
     stills = {}
-    for name, sh, pan, mesh, k, turn in cases:
-        stills[name] = scene_at(validate_scene(scene(a.triangles, a.spheres, a.spp, a.size, sh, pan, mesh, a.travel, k, turn)), 2)
+    for name, sh, pan, mesh, k, turn, ell in cases:
+        stills[name] = scene_at(validate_scene(scene(a.triangles, a.spheres, a.spp, a.size, sh, pan, mesh, a.travel, k, turn, ell)), 2)
     samples = a.size * a.size * a.spp
     print(f"{a.triangles} static triangles (about), {a.spheres} spheres, {a.size}x{a.size} at {a.spp} spp")
     print(
@@ -175,7 +186,15 @@ def main() -> None:
             print(
                 f"{r + 1:>5} {name:>8} {render_s:8.2f} {samples / render_s / 1e6:11.3f} {cpu() - c0:7.2f} {timings['prepare_seconds']:9.2f}"
             )
-        pairs = (("blur", "still"), ("pan", "still"), ("mesh", "mstill"), ("turn", "turn@2"), ("turn", "still"))
+        pairs = (
+            ("blur", "still"),
+            ("pan", "still"),
+            ("mesh", "mstill"),
+            ("turn", "turn@2"),
+            ("turn", "still"),
+            ("eblur", "blur"),
+            ("eblur", "estill"),
+        )
         ratios = [(f"{x}/{y}", x, y) for x, y in pairs]
         ratios += [(f"{n}/mstill", n, "mstill") for n in seconds if n.startswith("mesh@")]
         ratios += [(f"{n}/mesh@2", n, "mesh@2") for n in seconds if n.startswith("mesh@") and n != "mesh@2"]

@@ -22,7 +22,7 @@ This module stands on the scene package only (the service never imports the work
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydantic import ValidationError
@@ -76,15 +76,23 @@ def camera_inputs(cam: Camera, aspect: float) -> np.ndarray:
     return np.array([[*cam.eye, view], [*cam.target, aperture], [*cam.up, focus]], np.float64)
 
 
-def cameras_at(scene: Scene, u, frame: int | None = None) -> tuple[list[Camera], str | None]:
-    """(the camera at the fractions ``u`` of frame ``frame``'s shutter, from its own tracks (the rest of the scene is
-    not evaluated), each validated by its model; None) — or ([], why the camera at one of these times is not
-    valid). ([], None) where the scene has no camera track."""
-    from .timeline import targets_of, track_values  # timeline imports this module for its contract
+def _camera_tracks(scene: Scene) -> list[tuple[Any, str]]:
+    """(track, the camera field it sets) of the scene's camera tracks."""
+    from .timeline import targets_of  # timeline imports this module for its contract
 
     assert scene.animation is not None
     targets, _ = targets_of(scene)
-    tracks = [(t, tg.field) for t, tg in zip(scene.animation.tracks, targets, strict=True) if tg.owner == ("camera",)]
+    return [(t, tg.field) for t, tg in zip(scene.animation.tracks, targets, strict=True) if tg.owner == ("camera",)]
+
+
+def cameras_at(scene: Scene, u, frame: int | None = None, check: bool = True) -> tuple[list[Camera], str | None]:
+    """(the camera at the fractions ``u`` of frame ``frame``'s shutter, from its own tracks (the rest of the scene is
+    not evaluated), each validated by its model; None) — or ([], why the camera at one of these times is not
+    valid). ([], None) where the scene has no camera track. ``check`` False: not validated (the probes that only
+    measure the path's curvature: the keys are validated)."""
+    from .timeline import track_values
+
+    tracks = _camera_tracks(scene)
     if not tracks:
         return [], None
     ts = shutter_times(scene, u, frame)
@@ -93,8 +101,12 @@ def cameras_at(scene: Scene, u, frame: int | None = None) -> tuple[list[Camera],
     base = {name: getattr(cam, name) for name in type(cam).model_fields}
     out = []
     for j, t in enumerate(ts):
+        fields = {**base, **{field: v[j] for (_, field), v in zip(tracks, values, strict=True)}}
+        if not check:
+            out.append(type(cam).model_construct(**fields))
+            continue
         try:
-            out.append(type(cam).model_validate({**base, **{field: v[j] for (_, field), v in zip(tracks, values, strict=True)}}))
+            out.append(type(cam).model_validate(fields))
         except ValidationError as e:
             why = "; ".join(str(err.get("msg", "")).removeprefix("Value error, ") for err in e.errors()) or str(e)
             return [], f"the camera at time {float(t):g} (while the shutter is open) is not valid: {why}"
@@ -148,24 +160,47 @@ def camera_keys(scene: Scene, frame: int | None = None) -> CameraKeys:
     if shutter is None or shutter.close <= shutter.open or animation is None or not animation.tracks:
         return CameraKeys(k)
     aspect = scene.film.width / scene.film.height
-    probes, problem = cameras_at(scene, np.linspace(0.0, 1.0, PROBE_INTERVALS + 1), k)
-    if problem:
-        return CameraKeys(k, problem=problem)
+    probes, _ = cameras_at(scene, np.linspace(0.0, 1.0, PROBE_INTERVALS + 1), k, check=False)
     if not probes:
         return CameraKeys(k)
-    rows = np.stack([camera_inputs(c, aspect) for c in probes])
-    if np.all(rows == rows[0]) and probes[0] == probes[-1]:  # (fields the keys do not carry, near and far: the ends')
+    with np.errstate(all="ignore"):  # a probe that is no camera (its eye on its target) gives no finite inputs
+        rows = np.stack([camera_inputs(c, aspect) for c in probes])
+    ends = probes[0].model_dump(exclude={"shutter"}) == probes[-1].model_dump(exclude={"shutter"})
+    if np.all(rows == rows[0]) and ends:  # (with the fields the keys do not carry, near and far)
         return CameraKeys(k)
-    steps = camera_steps(scene, rows)
+    steps = camera_steps(scene, np.nan_to_num(rows, nan=0.0, posinf=0.0, neginf=0.0))
     cameras, problem = cameras_at(scene, np.linspace(0.0, 1.0, steps), k)
     if problem:
         return CameraKeys(k, problem=problem)
+    clear = chords_clear(cameras)
     for i, (a, b) in enumerate(zip(cameras, cameras[1:], strict=False)):
-        sweep = camera_sweep_problem(a, b)
+        sweep = None if clear[i] else camera_sweep_problem(a, b)
         if sweep:
             where = "" if steps == 2 else f" (between its keys {i} and {i + 1} of {steps})"
             return CameraKeys(k, problem=sweep + where)
     return CameraKeys(k, tuple(cameras))
+
+
+def chords_clear(cameras: list[Camera]) -> np.ndarray:
+    """(K - 1,) bool: the chords between consecutive keys that `camera_sweep_problem` would surely pass, by a
+    bound cheaper than its closed forms (the others are checked by them). Where the gazes g0, g1 at a chord's
+    ends are less than 90° apart, |g(u)|² >= min(|g0|², |g1|²) / 2 along it, and g(u)'s direction stays within
+    their angle α_g of g0 (likewise the up hints, α_h); so the angle between gaze and up stays within
+    α_g + α_h of its value at the chord's start, and the chord is clear where that keeps it 10⁻³ from 0 and π."""
+    eye, target, up = (np.array([c.eye for c in cameras], np.float64), np.array([c.target for c in cameras]), np.array([c.up for c in cameras]))
+    g, h = target - eye, up.astype(np.float64)
+
+    def angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        cross = np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2], a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], 1)
+        return np.arctan2(np.sqrt((cross**2).sum(1)), (a * b).sum(1))
+
+    g0, g1, h0, h1 = g[:-1], g[1:], h[:-1], h[1:]
+    gn, hn = np.sqrt((g**2).sum(1)), np.sqrt((h**2).sum(1))
+    scale = np.maximum(1.0, np.maximum(np.abs(g0).max(1), np.abs(g1).max(1)))
+    long_enough = (np.minimum(gn[:-1], gn[1:]) / np.sqrt(2) > 1e-9 * scale) & (np.minimum(hn[:-1], hn[1:]) / np.sqrt(2) > 1e-9)
+    a_g, a_h, beta = angle(g0, g1), angle(h0, h1), angle(g0, h0)
+    turn = a_g + a_h
+    return long_enough & (a_g < np.pi / 2) & (a_h < np.pi / 2) & (beta - turn > 1e-3) & (beta + turn < np.pi - 1e-3)
 
 
 def camera_sweep_problem(c0: Camera, c1: Camera) -> str | None:
