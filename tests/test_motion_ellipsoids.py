@@ -141,13 +141,21 @@ def q_z(degrees: float) -> list[float]:
 def spinning(spp: int, shutter=(-0.5, 0.5), tile: int = 32, seed: int = 5) -> dict:
     """A cigar-shaped ellipsoid turning 60° about the view axis per frame and sliding right, in front of a wall; the
     shutter [-0.5, 0.5] of frame 2 sees 60° of its turn."""
-    keys = [{"frame": f, "value": {"translate": [0.4 * (f - 2), 0, 0], "rotate": q_z(60 * (f - 2)), "scale": [1.4, 0.35, 0.35]}} for f in (1, 2, 3)]
+    keys = [
+        {"frame": f, "value": {"translate": [0.4 * (f - 2), 0, 0], "rotate": q_z(60 * (f - 2)), "scale": [1.4, 0.35, 0.35]}}
+        for f in (1, 2, 3)
+    ]
     return {
         "camera": {"eye": [0, 0, 5], "target": [0, 0, 0], "fov": 40, "shutter": {"open": shutter[0], "close": shutter[1]}},
         "film": {"width": 32, "height": 32, "tile_size": tile, "filter": {"type": "box", "radius": 0.5}},
         "integrator": {"type": "path", "spp": spp, "max_depth": 2, "seed": seed},
         "shapes": [
-            {"type": "sphere", "radius": 1.0, "transform": [{"scale": [1.4, 0.35, 0.35]}], "material": {"type": "diffuse", "reflectance": [0.8, 0.4, 0.2]}},
+            {
+                "type": "sphere",
+                "radius": 1.0,
+                "transform": [{"scale": [1.4, 0.35, 0.35]}],
+                "material": {"type": "diffuse", "reflectance": [0.8, 0.4, 0.2]},
+            },
             {"type": "rectangle", "transform": [{"scale": 3}, {"translate": [0, 0, -1]}]},
         ],
         "lights": [{"type": "environment", "radiance": 1.0}, {"type": "point", "position": [1, 2, 3], "intensity": 6}],

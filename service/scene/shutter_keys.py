@@ -187,11 +187,17 @@ def chords_clear(cameras: list[Camera]) -> np.ndarray:
     ends are less than 90° apart, |g(u)|² >= min(|g0|², |g1|²) / 2 along it, and g(u)'s direction stays within
     their angle α_g of g0 (likewise the up hints, α_h); so the angle between gaze and up stays within
     α_g + α_h of its value at the chord's start, and the chord is clear where that keeps it 10⁻³ from 0 and π."""
-    eye, target, up = (np.array([c.eye for c in cameras], np.float64), np.array([c.target for c in cameras]), np.array([c.up for c in cameras]))
+    eye, target, up = (
+        np.array([c.eye for c in cameras], np.float64),
+        np.array([c.target for c in cameras]),
+        np.array([c.up for c in cameras]),
+    )
     g, h = target - eye, up.astype(np.float64)
 
     def angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        cross = np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2], a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], 1)
+        cross = np.stack(
+            [a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2], a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], 1
+        )
         return np.arctan2(np.sqrt((cross**2).sum(1)), (a * b).sum(1))
 
     g0, g1, h0, h1 = g[:-1], g[1:], h[:-1], h[1:]
