@@ -3,7 +3,8 @@ MovingSpheres, kernels/geometry/ellipsoid_intersector.cl: a mapped MOVING_SPHERE
 
 * Rays at random times hit what float64 brute force over the piecewise-linear motion (centre and map A linear
   between steps) hits: the distance, the sphere and the world normal A(s)^-T u; round moving spheres in the same
-  records keep theirs; the segments' boxes hold the ellipsoid at and between their steps.
+  records keep theirs; a ray leaving the surface at its time misses it (the next bounce); the segments' boxes
+  hold the ellipsoid at and between their steps.
 * An ellipsoid that spins and slides over the shutter converges to the average of stills at evenly spaced times
   (the block error falls with spp, well below the sharp frame's), the same tiled and untiled.
 """
@@ -31,7 +32,7 @@ FRAME = 2
 
 def spinning_ellipsoids(rng, n=24, k=4, round_every=4):
     """n random ellipsoids turning about z by up to ±1.2 rad over the shutter and sliding, at k steps (linear between,
-    as the device takes them); every ``round_every``-th is a round sphere moving without a map."""
+    as the device takes them); every ``round_every``-th (the last of each run) is a round sphere moving without a map."""
     c, a = random_maps(rng, n)
     c *= 0.6
     angle, slide = rng.uniform(-1.2, 1.2, n), rng.uniform(-1.0, 1.0, (n, 3))
@@ -46,7 +47,7 @@ def spinning_ellipsoids(rng, n=24, k=4, round_every=4):
         maps.append(rot @ a)
         centres.append(c + s * slide)
     maps_a, centres_a = np.stack(maps), np.stack(centres)
-    mapped = np.arange(n) % round_every != 0
+    mapped = np.arange(n) % round_every != round_every - 1
     radius = np.sqrt((a**2).sum(2)).max(1)
     maps_a[:, ~mapped] = radius[~mapped, None, None] * np.eye(3)  # the round ones: x = c + r u
     radii = np.broadcast_to(radius, (k, n)).copy()
@@ -72,20 +73,15 @@ def reference(o, d, centres, maps):
     return t, normal, cos
 
 
-def test_rays_at_random_times_hit_what_brute_force_hits():
+def trace_at(spheres: np.ndarray, ms: MovingSpheres, o: np.ndarray, d: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(closest hits (t, u, v, prim bits) (n, 4), occluded (n,)) of rays at their times through a BVH of the spheres."""
     import pyopencl as cl
 
-    rng = np.random.default_rng(11)
-    spheres, ms = spinning_ellipsoids(rng)
     dev = device()
     geo = GeometryBuffers.build(np.zeros((0, 3, 3), np.float32), spheres, moving_spheres=ms).upload(dev)
-    n = 1500
-    times = rng.uniform(0, 1, n).astype(np.float32)
-    o = (rng.uniform(-8, 8, (n, 3))).astype(np.float32)
-    aim = piecewise(ms.centres, 0.5)[rng.integers(0, len(ms), n)] + rng.normal(size=(n, 3)) * 0.6
-    d = ((aim - o) * rng.uniform(0.3, 3.0, (n, 1))).astype(np.float32)
-    org = np.concatenate([o, np.full((n, 1), 3.0e38, np.float32)], 1)
-    dirs = np.concatenate([d, times[:, None]], 1)
+    n = len(o)
+    org = np.concatenate([o, np.full((n, 1), 3.0e38, np.float32)], 1).astype(np.float32)
+    dirs = np.concatenate([d, times[:, None]], 1).astype(np.float32)
     mf = cl.mem_flags
     ob = cl.Buffer(dev.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=org)
     db = cl.Buffer(dev.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=dirs)
@@ -96,6 +92,18 @@ def test_rays_at_random_times_hit_what_brute_force_hits():
     cl.Kernel(prog, "trace_at")(dev.queue, *size, *geo.kernel_args, ob, db, np.int32(n), outb, occb)
     cl.enqueue_copy(dev.queue, out, outb)
     cl.enqueue_copy(dev.queue, occ, occb)
+    return out, occ
+
+
+def test_rays_at_random_times_hit_what_brute_force_hits():
+    rng = np.random.default_rng(11)
+    spheres, ms = spinning_ellipsoids(rng)
+    n = 1500
+    times = rng.uniform(0, 1, n).astype(np.float32)
+    o = (rng.uniform(-8, 8, (n, 3))).astype(np.float32)
+    aim = piecewise(ms.centres, 0.5)[rng.integers(0, len(ms), n)] + rng.normal(size=(n, 3)) * 0.6
+    d = ((aim - o) * rng.uniform(0.3, 3.0, (n, 1))).astype(np.float32)
+    out, occ = trace_at(spheres, ms, o, d, times)
     prim = out[:, 3].copy().view(np.int32)
     checked, hits = 0, {True: 0, False: 0}
     for q in range(n):
@@ -117,6 +125,31 @@ def test_rays_at_random_times_hit_what_brute_force_hits():
         assert got @ normal[i] > 1 - 1e-4, (q, i, got, normal[i])
         hits[bool(ms.mapped[i])] += 1
     assert checked > 0.85 * n and hits[True] > 200 and hits[False] > 30, (checked, hits)
+
+
+def test_rays_leaving_a_moving_ellipsoid_at_their_time_do_not_hit_it():
+    """A ray from a point of the ellipsoid's surface at its time, into the outer side (the next bounce), misses it
+    (the tolerance base holds the float32 rounding of the object-space origin mid-segment too)."""
+    rng = np.random.default_rng(13)
+    spheres, ms = spinning_ellipsoids(rng, n=1, round_every=2)
+    assert ms.mapped[0]
+    n = 4000
+    times = rng.uniform(0, 1, n)
+    unit = rng.normal(size=(n, 3))
+    unit /= np.linalg.norm(unit, axis=1, keepdims=True)
+    c = np.array([piecewise(ms.centres, u)[0] for u in times])
+    a = np.array([piecewise(ms.maps, u)[0] for u in times])
+    p = c + np.einsum("nij,nj->ni", a, unit)
+    normal = np.einsum("nji,nj->ni", np.linalg.inv(a), unit)
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    d = rng.normal(size=(n, 3))
+    d = np.where((d * normal).sum(1, keepdims=True) < 0, -d, d)  # the outer hemisphere
+    d = np.where((d * normal).sum(1, keepdims=True) < 0.05 * np.linalg.norm(d, axis=1, keepdims=True), normal, d)
+    out, occ = trace_at(spheres, ms, p.astype(np.float32), d.astype(np.float32), times.astype(np.float32))
+    assert not np.any(out[:, 0] > 0) and not occ.any(), (out[:, 0] > 0).sum()
+    # and into the inner side, the far wall of the ellipsoid is hit
+    out, _ = trace_at(spheres, ms, p.astype(np.float32), (-normal).astype(np.float32), times.astype(np.float32))
+    assert np.all(out[:, 0] > 1e-3 * np.linalg.norm(a[:, :, 0], axis=1)), np.min(out[:, 0])
 
 
 def test_segment_boxes_hold_the_ellipsoid_between_their_steps():
