@@ -28,6 +28,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from .camera import Camera
+from .limits import DEFAULT_LIMITS, Limits
 
 if TYPE_CHECKING:
     from .scene import Scene
@@ -85,11 +86,13 @@ def _camera_tracks(scene: Scene) -> list[tuple[Any, str]]:
     return [(t, tg.field) for t, tg in zip(scene.animation.tracks, targets, strict=True) if tg.owner == ("camera",)]
 
 
-def cameras_at(scene: Scene, u, frame: int | None = None, check: bool = True) -> tuple[list[Camera], str | None]:
+def cameras_at(
+    scene: Scene, u, frame: int | None = None, check: bool = True, limits: Limits = DEFAULT_LIMITS
+) -> tuple[list[Camera], str | None]:
     """(the camera at the fractions ``u`` of frame ``frame``'s shutter, from its own tracks (the rest of the scene is
     not evaluated), each validated by its model; None) — or ([], why the camera at one of these times is not
     valid). ([], None) where the scene has no camera track. ``check`` False: not validated (the probes that only
-    measure the path's curvature: the keys are validated)."""
+    measure the path's curvature: the keys are validated, under ``limits``)."""
     from .timeline import track_values
 
     tracks = _camera_tracks(scene)
@@ -106,7 +109,7 @@ def cameras_at(scene: Scene, u, frame: int | None = None, check: bool = True) ->
             out.append(type(cam).model_construct(**fields))
             continue
         try:
-            out.append(type(cam).model_validate(fields))
+            out.append(type(cam).model_validate(fields, context={"limits": limits}))
         except ValidationError as e:
             why = "; ".join(str(err.get("msg", "")).removeprefix("Value error, ") for err in e.errors()) or str(e)
             return [], f"the camera at time {float(t):g} (while the shutter is open) is not valid: {why}"
@@ -147,7 +150,7 @@ def camera_steps(scene: Scene, rows: np.ndarray) -> int:
     return int(min(max(k, 2), AUTO_MAX_STEPS))
 
 
-def camera_keys(scene: Scene, frame: int | None = None) -> CameraKeys:
+def camera_keys(scene: Scene, frame: int | None = None, limits: Limits = DEFAULT_LIMITS) -> CameraKeys:
     """The camera's keys over frame ``frame``'s open shutter (None: the animation's first frame, as for a scene
     reduced to one frame), or the problem that keeps them from being rendered (`CameraKeys`).
 
@@ -169,7 +172,7 @@ def camera_keys(scene: Scene, frame: int | None = None) -> CameraKeys:
     if np.all(rows == rows[0]) and ends:  # (with the fields the keys do not carry, near and far)
         return CameraKeys(k)
     steps = camera_steps(scene, np.nan_to_num(rows, nan=0.0, posinf=0.0, neginf=0.0))
-    cameras, problem = cameras_at(scene, np.linspace(0.0, 1.0, steps), k)
+    cameras, problem = cameras_at(scene, np.linspace(0.0, 1.0, steps), k, limits=limits)
     if problem:
         return CameraKeys(k, problem=problem)
     clear = chords_clear(cameras)

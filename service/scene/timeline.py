@@ -455,7 +455,7 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     shutter = scene.camera.shutter
     assert shutter is not None
     for frame in animation.frames():
-        keys = camera_keys(scene, frame)
+        keys = camera_keys(scene, frame, limits)
         if keys.problem:
             return [f"camera.shutter: at frame {frame} {keys.problem}"]
         a, b = scene_at_time(scene, frame + shutter.open, limits), scene_at_time(scene, frame + shutter.close, limits)
