@@ -5,6 +5,7 @@ service/scene/timeline.py: shutter_problems and worker/motion_blur.py: camera_mo
   through the eye) and renders as the average of stills at evenly spaced times, closer than three keys (the
   chords of quarter turns) do; the same pan with ``camera.shutter.steps`` 2 is refused naming camera.shutter and
   the frame, as is a key in between that is not a valid camera (over HTTP: tests/test_animation.py).
+* A frame between a sequence's steps (outside the contract's loop) is checked by ``scene_at`` when evaluated.
 * The worker's guard, reached only by a scene that bypassed validation: a degenerate key in between, or a chord
   through a degenerate camera, makes the camera take the shutter's two ends (and say why in the log).
 """
@@ -80,7 +81,9 @@ def test_the_worker_guard_takes_the_two_ends_for_a_scene_that_bypassed_validatio
     d = through_the_eye(steps=5)
     d["camera"]["shutter"].update(open=0.0, close=0.0)  # valid while closed
     closed = validate_scene(d)
-    frame = scene_at(with_steps(closed, 5, open=-0.5, close=0.5), FRAME)
+    frame = with_steps(scene_at(closed, FRAME), 5, open=-0.5, close=0.5)  # (scene_at would refuse it: the contract's check)
+    assert frame.animation is not None and closed.animation is not None
+    frame = frame.model_copy(update={"animation": frame.animation.model_copy(update={"tracks": closed.animation.tracks})})
     picked = camera_keys(frame)
     assert picked.problem and "not valid" in picked.problem and not picked.cameras
     with caplog.at_level(logging.WARNING, logger="worker.motion_blur"):
@@ -95,3 +98,16 @@ def test_the_worker_guard_takes_the_two_ends_for_a_scene_that_bypassed_validatio
     assert camera_keys(half).problem and int(camera_motion(half)["moving"]) == 2
     image = render_frame(frame)[0].rgba
     assert np.isfinite(image).all()
+
+
+def test_a_frame_between_the_steps_is_checked_when_it_is_evaluated():
+    """The contract checks the frames a sequence renders (every second one here); ``scene_at`` checks the keys of
+    any other frame it is asked for (clfarm render --frame K), naming camera.shutter and the frame."""
+    d = through_the_eye()
+    d["animation"].update(start=1, end=3, step=2)  # frames 1 and 3: the eye reaches the target in frame 2's shutter
+    scene = validate_scene(d)
+    for frame in (1, 3):
+        assert not camera_keys(scene_at(scene, frame)).problem
+    with pytest.raises(SceneError) as e:
+        scene_at(scene, FRAME)
+    assert e.value.messages[0].startswith("camera.shutter: at frame 2 the camera at time 1.75"), e.value.messages

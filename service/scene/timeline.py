@@ -388,8 +388,9 @@ def scene_at(scene: Scene, frame: int, limits: Limits = DEFAULT_LIMITS) -> Scene
     """Frame ``frame`` of the scene as a still: every track evaluated, the frame's seed, a one-frame block.
 
     Raises `SceneError` for a frame outside the range (any integer from start
-    to end is a frame, also one between the steps). Evaluating the result again
-    at the same frame gives it back unchanged.
+    to end is a frame, also one between the steps), or one whose values, or
+    camera keys over an open shutter (`shutter_keys.camera_keys`), are refused.
+    Evaluating the result again at the same frame gives it back unchanged.
     """
     animation = scene.animation
     if animation is None:
@@ -410,6 +411,12 @@ def scene_at(scene: Scene, frame: int, limits: Limits = DEFAULT_LIMITS) -> Scene
         integrator = integrator.model_copy(update={"seed": frame_seed(integrator.seed, frame)})
     # an open shutter keeps the tracks: the worker evaluates them at the shutter's ends (scene_at_time)
     tracks = animation.tracks if shutter_open(scene) else []
+    if tracks and scene.integrator.type == "path":  # the camera's keys, also at a frame between the steps
+        from .shutter_keys import camera_keys
+
+        keys = camera_keys(scene, frame, limits)
+        if keys.problem:
+            raise SceneError([f"camera.shutter: at frame {frame} {keys.problem}"])
     reduced = Animation(start=frame, end=frame, step=1, fps=animation.fps, static_noise=True, tracks=tracks)
     return still.model_copy(update={"integrator": integrator, "animation": reduced})
 
