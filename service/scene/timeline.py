@@ -388,8 +388,9 @@ def scene_at(scene: Scene, frame: int, limits: Limits = DEFAULT_LIMITS) -> Scene
     """Frame ``frame`` of the scene as a still: every track evaluated, the frame's seed, a one-frame block.
 
     Raises `SceneError` for a frame outside the range (any integer from start
-    to end is a frame, also one between the steps). Evaluating the result again
-    at the same frame gives it back unchanged.
+    to end is a frame, also one between the steps), or one whose values, or
+    camera keys over an open shutter (`shutter_keys.camera_keys`), are refused.
+    Evaluating the result again at the same frame gives it back unchanged.
     """
     animation = scene.animation
     if animation is None:
@@ -410,6 +411,12 @@ def scene_at(scene: Scene, frame: int, limits: Limits = DEFAULT_LIMITS) -> Scene
         integrator = integrator.model_copy(update={"seed": frame_seed(integrator.seed, frame)})
     # an open shutter keeps the tracks: the worker evaluates them at the shutter's ends (scene_at_time)
     tracks = animation.tracks if shutter_open(scene) else []
+    if tracks and scene.integrator.type == "path":  # the camera's keys, also at a frame between the steps
+        from .shutter_keys import camera_keys
+
+        keys = camera_keys(scene, frame, limits)
+        if keys.problem:
+            raise SceneError([f"camera.shutter: at frame {frame} {keys.problem}"])
     reduced = Animation(start=frame, end=frame, step=1, fps=animation.fps, static_noise=True, tracks=tracks)
     return still.model_copy(update={"integrator": integrator, "animation": reduced})
 
@@ -437,9 +444,14 @@ def scene_at_time(scene: Scene, t: float, limits: Limits = DEFAULT_LIMITS) -> Sc
 
 
 def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]:
-    """What motion blur cannot render yet: only the path integrator draws it, and of what moves while the
-    shutter is open, the camera, spheres and triangle shapes (meshes, rectangles, quads, boxes, tessellated
-    shapes), not ellipsoids or emitters: those are refused by their field, at the first frame where they move."""
+    """What motion blur cannot render yet: only the path integrator draws it; the camera's keys over each frame's
+    shutter, exactly those the worker renders between (`shutter_keys.camera_keys`), must be valid cameras whose
+    chords pass through no degenerate one (refused by camera.shutter, naming the frame); of the shapes that move
+    while the shutter is open, spheres and ellipsoids and triangle shapes (meshes, rectangles, quads, boxes,
+    tessellated shapes), not disks or emitters: those are refused by their field, at the first frame where they
+    move."""
+    from .shutter_keys import camera_keys  # it reads the tracks through this module
+
     if not shutter_open(scene):
         return []
     if scene.integrator.type != "path":
@@ -450,10 +462,10 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     shutter = scene.camera.shutter
     assert shutter is not None
     for frame in animation.frames():
+        keys = camera_keys(scene, frame, limits)
+        if keys.problem:
+            return [f"camera.shutter: at frame {frame} {keys.problem}"]
         a, b = scene_at_time(scene, frame + shutter.open, limits), scene_at_time(scene, frame + shutter.close, limits)
-        sweep = camera_sweep_problem(a.camera, b.camera)
-        if sweep:
-            return [f"camera.shutter: at frame {frame} {sweep}"]
         for i, (s0, s1) in enumerate(zip(a.shapes, b.shapes, strict=True)):
             if np.array_equal(s0.matrix(), s1.matrix()):
                 continue
@@ -461,39 +473,6 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
             if what:
                 return [f"shapes[{i}].transform: at frame {frame} {what}"]
     return []
-
-
-def camera_sweep_problem(c0, c1) -> str | None:
-    """Why the camera cannot sweep from c0 (the shutter's open) to c1 (its close), or None: each sample takes
-    eye, target and up linearly (kernels/camera/camera_motion.cl), so in between the eye may pass through the
-    target, or the gaze through the up direction, although both ends are valid cameras. The gaze g(u) and the
-    up hint h(u) are linear in u: |g|² and |h|² are quadratics, |g × h|² a quartic, each checked at its
-    minima over [0, 1] (the real roots of its derivative, and the ends)."""
-    e0, t0, h0 = (np.asarray(v, np.float64) for v in (c0.eye, c0.target, c0.up))
-    e1, t1, h1 = (np.asarray(v, np.float64) for v in (c1.eye, c1.target, c1.up))
-    ga, gb, ha, hb = t0 - e0, (t1 - e1) - (t0 - e0), h0, h1 - h0
-
-    def at(u: float) -> tuple[np.ndarray, np.ndarray]:
-        return ga + u * gb, ha + u * hb
-
-    # the cross product's components are quadratics c0 + c1 u + c2 u^2; |g x h|^2's derivative is a cubic
-    c0, c1, c2 = np.cross(ga, ha), np.cross(ga, hb) + np.cross(gb, ha), np.cross(gb, hb)
-    quartic = np.sum([np.convolve([c2[k], c1[k], c0[k]], [c2[k], c1[k], c0[k]]) for k in range(3)], axis=0)
-    candidates = [0.0, 1.0]
-    for a, b in ((ga, gb), (ha, hb)):
-        if b @ b > 0:
-            candidates.append(float(np.clip(-(a @ b) / (b @ b), 0.0, 1.0)))
-    for r in np.roots(np.polyder(quartic)) if np.any(quartic[:-1]) else []:
-        if abs(r.imag) < 1e-12 and 0.0 <= r.real <= 1.0:
-            candidates.append(float(r.real))
-    scale = max(1.0, float(np.abs(np.concatenate([ga, ga + gb])).max()))
-    for u in candidates:
-        g, h = at(u)
-        if np.linalg.norm(g) < 1e-9 * scale or np.linalg.norm(h) < 1e-9:
-            return "the camera's eye passes through its target (or its up vector through zero) while the shutter is open"
-        if np.linalg.norm(np.cross(g, h)) < 1e-6 * np.linalg.norm(g) * np.linalg.norm(h):
-            return "the camera's viewing direction passes through its up vector while the shutter is open"
-    return None
 
 
 def motion_problem(s0, s1) -> str | None:
@@ -504,8 +483,6 @@ def motion_problem(s0, s1) -> str | None:
         if s0.is_emitter() or s1.is_emitter():
             return f"an emitting {s0.type} moves while the shutter is open; moving lights are not blurred (yet)"
         return None
-    if s0.is_ellipsoid() or s1.is_ellipsoid():
-        return "an ellipsoid moves while the shutter is open; motion blur moves round spheres only (yet)"
-    if s0.is_emitter():
+    if s0.is_emitter():  # (an ellipsoid moves as a sphere does, with its map: worker/motion_blur.py moving_spheres)
         return "an emitting sphere moves while the shutter is open; moving lights are not blurred (yet)"
     return None
