@@ -75,6 +75,24 @@ typedef struct {
     __builtin_ia32_compressstoresf512_mask((void*)(((float*)(dst)) + (n)), (val), (unsigned short)(bits))
 #define SQ_APPEND_I(dst, n, val, bits) \
     __builtin_ia32_compressstoresi512_mask((void*)(((int*)(dst)) + (n)), (val), (unsigned short)(bits))
+#elif LANES == 8 && defined(__AVX2__)
+// AVX2 has no compress: the set lanes' indices are gathered once per push (sq_compress_index),
+// then each row is one lane permute (vpermps) and one unaligned 8-float store at dst + n (the
+// row holds SQ_VECS * 8 floats and n < 8, so the store stays inside it; lanes past the
+// pushed ones are overwritten by later pushes or never read).
+typedef struct __attribute__((packed, may_alias)) { float8 v; } SqRow8;
+typedef struct __attribute__((packed, may_alias)) { int8 v; } SqRowI8;
+inline int8 sq_compress_index(int bits) {
+    uint packed = 0u;
+    int k = 0;
+    for (int b = bits; b; b &= b - 1, k += 4) packed |= (uint)__builtin_ctz(b) << k;
+    return as_int8((uint8)(packed) >> (uint8)(0u, 4u, 8u, 12u, 16u, 20u, 24u, 28u)) & (int8)(7);
+}
+#define SQ_APPEND(dst, n, val, bits) \
+    (((SqRow8*)(((float*)(dst)) + (n)))->v = __builtin_ia32_permvarsf256((val), sq_idx))
+#define SQ_APPEND_I(dst, n, val, bits) \
+    (((SqRowI8*)(((int*)(dst)) + (n)))->v = as_int8(__builtin_ia32_permvarsf256(as_float8(val), sq_idx)))
+#define SQ_COMPRESS_INDEX(bits) const int8 sq_idx = sq_compress_index(bits)
 #else
 #define SQ_APPEND(dst, n, val, bits)                                               \
     {                                                                              \
@@ -92,7 +110,11 @@ typedef struct {
     }
 #endif
 
+#ifndef SQ_COMPRESS_INDEX
+#define SQ_COMPRESS_INDEX(bits)
+#endif
 inline void shadow_push(ShadowQueue* q, int bits, lv3 o, lv3 d, lf tmax, lf time, lv3 c, li item) {
+    SQ_COMPRESS_INDEX(bits);
     SQ_APPEND(q->tm, q->n, time, bits);
     SQ_APPEND(q->ox, q->n, o.x, bits);
     SQ_APPEND(q->oy, q->n, o.y, bits);
