@@ -106,28 +106,31 @@ inline mt_pkHit tri_packet_test(__global const float* restrict pk, float3 o, flo
 }
 
 // The nearest lane of h that hits with t < t_max: false if none; else *best its t,
-// *lane its lowest lane, *inv 1 / det there.
+// *lane its lowest lane, *inv 1 / det there. The lanes' 1 / det is divided together
+// with t (two independent vector divisions overlap) rather than once for the chosen
+// lane at the end, where it waited on the whole min search: the same bits
+// (correctly rounded either way).
 inline bool mt_pk_nearest(const mt_pkHit* h, float t_max, float* best, int* lane, float* inv) {
     PKI ok = h->ok;
     if (!pk_any(ok)) return false;
-    const PKF th = h->tt / (ok ? h->det : (PKF)(1.0f));
+    const PKF det = ok ? h->det : (PKF)(1.0f);
+    const PKF th = h->tt / det;
+    PkLanes tm, dl;
+    dl.v = (PKF)(1.0f) / det;
     ok &= th < (PKF)(t_max);
     if (!pk_any(ok)) return false;
-    PkLanes tm, dl;
     tm.v = ok ? th : (PKF)(RAY_TMAX_F);
     *best = pk_hmin(tm.v);
     const int l = pk_lowest_lane(tm.v == (PKF)(*best));
     *lane = l;
-    dl.v = h->det;
-    *inv = 1.0f / dl.a[l];
+    *inv = dl.a[l];
     return true;
 }
 
-// Whether any lane of h hits with 0 < t < t_max.
+// Whether any lane of h hits with 0 < t < t_max: tt < t_max det (det > 0 where ok), no
+// division, as the packet traversal's any-hit test (integrators/packet_trace.cl).
 inline bool mt_pk_any(const mt_pkHit* h, float t_max) {
-    if (!pk_any(h->ok)) return false;
-    const PKF th = h->tt / (h->ok ? h->det : (PKF)(1.0f));
-    return pk_any(h->ok & (th < (PKF)(t_max)));
+    return pk_any(h->ok & (h->tt < (PKF)(t_max) * h->det));
 }
 
 // Closest hit among the packet's triangles with t < *t: updates *t, *u, *v, *prim.
