@@ -221,6 +221,14 @@ inline lf lane_table(__global const float* row, li idx) {
     const lf a = *(__global const lf*)row, b = *(__global const lf*)(row + 16);
     return __builtin_ia32_vpermi2varps512(a, idx, b);
 }
+#elif LANES == 8 && defined(__AVX2__)
+// AVX2: where every lane's index is below 8 (scenes of at most 8 lights or materials: a
+// predictable branch), one register permute (vpermps) of the row's first 8 floats instead
+// of a gather. Rows are LANE_TABLE_W-float aligned in the tables buffer.
+inline lf lane_table(__global const float* row, li idx) {
+    if (__builtin_ia32_movmskps256(li_as_lf(idx > 7)) == 0) return __builtin_ia32_permvarsf256(*(__global const lf*)row, idx);
+    return gather_f(row, idx);
+}
 #else
 inline lf lane_table(__global const float* row, li idx) { return gather_f(row, idx); }
 #endif
