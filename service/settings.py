@@ -140,6 +140,14 @@ class Settings(BaseSettings):
         le=60,
         description="a finished tile waits at most this long for others to share its upload request (then it goes with the next upload)",
     )
+    claim_batch_seconds: float = Field(
+        default=0.25,
+        ge=0,
+        le=60,
+        description="a worker claims as many tiles of a job at once (of one frame, in a sequence; each with its own lease) "
+        "as it expects to render in about this long, from its last tile of the job (0: one at a time): one claim "
+        "instead of one per tile, and a sequence's frame prepared by one worker instead of each",
+    )
     share_prepared: bool = Field(
         default=True,
         description="workers store the BVHs they build with the API and fetch the ones other workers built "

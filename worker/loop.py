@@ -27,6 +27,15 @@ job's scene.
   own (a stale fence refuses that tile only); a worker killed with tiles
   waiting loses only their render time: their leases lapse and they are
   rendered again.
+* Claims several small tiles at once (``claim_batch_seconds``): as many of the job's tiles as
+  it expects to render in about that long at its last tile's pace (of one frame, in a
+  sequence, so that a frame's renderer is made by one worker, not by each), in one claim
+  script. Each keeps its own fence and lease, renewed by the lease thread until its upload is
+  answered, so a worker killed with -9 loses only the render time of what it held (their
+  leases lapse and they are rendered again); a stop, a drain or a disable gives back those not
+  started, and one taken over or cancelled while it waited is given back unrendered; so does a
+  job of a higher priority waiting (checked every ``PRIORITY_CHECK_SECONDS``), which then gets
+  the next claim.
 * Redis or the API being down never loses the tile in hand: every call backs
   off and retries, and the lease keeps being renewed where possible; if it
   lapses meanwhile, the fence makes the late upload harmless. A claim names
@@ -78,7 +87,7 @@ import redis
 import tenacity
 
 from service.backoff import exponential, failure, next_sleep
-from service.protocol.queue import Queue, Task, connect
+from service.protocol.queue import MAX_CLAIM_BATCH, Queue, Task, connect
 from service.scene import tile_grid, validate_scene
 from service.settings import Settings, get_settings
 from service.worker_tags import parse_tags
@@ -97,6 +106,7 @@ log = logging.getLogger("clfarm.worker")
 
 T = TypeVar("T")
 
+PRIORITY_CHECK_SECONDS = 0.05  # how late a higher-priority job may see a worker's tiles claimed together go back
 EXIT_TASK_TIMEOUT = 75  # EX_TEMPFAIL: a task hung past tile_timeout_seconds; restart this worker
 
 
@@ -187,6 +197,9 @@ class Worker:
         self.geometry: GeometryCache = GeometryCache(2, s.bvh_refit_max_sah_ratio)  # sequences' BVHs by geometry content
         self.stopping = threading.Event()
         self.current: _InFlight | None = None  # being rendered
+        self.queued: deque[_InFlight] = deque()  # claimed with the one rendering, not started yet (claim_batch_seconds)
+        self.tile_seconds: dict[str, float] = {}  # the last tile's render time of each recent job (sizes a claim)
+        self._priority_checked = 0.0  # when _higher_priority_waits last asked
         self.pending: list[_Rendered] = []  # rendered, waiting to be uploaded (a batch being gathered)
         self.uploading: list[_InFlight] = []  # rendered, being uploaded
         self._upload_thread: threading.Thread | None = None
@@ -228,19 +241,27 @@ class Worker:
         idle_wait = max(0.05, min(2.0, self.settings.lease_seconds / 2))
         try:
             while not self.stopping.is_set():
-                task, doorbell, refused = self._claim()
+                if self.queued:
+                    if self.mark in ("draining", "disabled") or self._higher_priority_waits():
+                        self._release_queued()  # a drained or disabled worker keeps only the task in hand
+                        continue
+                    self._run_task(self.queued[0].task, self.queued.popleft())
+                    continue
+                tasks, doorbell, refused = self._claim()
                 if refused == "draining":
                     self._drained()
                     break
-                if task is None:
+                if not tasks:
                     self.flush_uploads()  # nothing more to batch them with for now
                     if doorbell is not None:
                         self._redis(functools.partial(self.queue.wait_for_work, doorbell, idle_wait))
                     continue
-                self._run_task(task)
+                self.queued.extend(_InFlight(t) for t in tasks[1:])  # renewed by the lease thread from now on
+                self._run_task(tasks[0])
         except GaveUp:
             pass  # stopping while Redis or the API was down
         finally:
+            self._release_queued()
             self.wait_upload()
             self.stopping.set()
             try:
@@ -277,14 +298,56 @@ class Worker:
 
     def _held(self) -> list[Task]:
         """The tasks in hand besides the one rendering: their lapsed leases are renewed by a claim, not taken over."""
-        held = [self.current, *(r.cur for r in self.pending), *self.uploading]
+        held = [self.current, *self.queued, *(r.cur for r in self.pending), *self.uploading]
         return [cur.task for cur in held if cur is not None and not cur.uploaded.is_set()]
 
-    def _claim(self) -> tuple[Task | None, str | None, str | None]:
+    def _claim(self) -> tuple[list[Task], str | None, str | None]:
+        """A claim: one task, or with it more tiles of the job last rendered where its tiles are fast (`_claim_more`)."""
+        more, job = self._claim_more()
         try:
-            return self._redis(lambda: self.queue.claim_for(self.id, held=self._held(), tags=self.tags))
+            return self._redis(lambda: self.queue.claim_batch(self.id, more, job, held=self._held(), tags=self.tags))
         except GaveUp:
-            return None, None, None
+            return [], None, None
+
+    def _claim_more(self) -> tuple[int, str]:
+        """(how many more tiles the next claim may take, of which job): as many as render in about
+        ``claim_batch_seconds`` at the last tile's pace of the job last rendered (none before its first tile)."""
+        if not self.tile_seconds:
+            return 0, ""
+        job, seconds = next(reversed(self.tile_seconds.items()))
+        budget = self.settings.claim_batch_seconds
+        if budget <= 0 or seconds <= 0:
+            return (0, "") if budget <= 0 else (MAX_CLAIM_BATCH - 1, job)
+        return max(0, min(MAX_CLAIM_BATCH - 1, int(budget / seconds) - 1)), job
+
+    def _higher_priority_waits(self) -> bool:
+        """Whether a job of a higher priority than the tiles claimed together waits (checked every
+        ``PRIORITY_CHECK_SECONDS`` at most): they go back, and the next claim takes its tile."""
+        now = time.monotonic()
+        if now - self._priority_checked < PRIORITY_CHECK_SECONDS:
+            return False
+        self._priority_checked = now
+        try:
+            return self.queue.work_above(self.queued[0].task.stream)
+        except redis.RedisError:
+            return False  # the claim after these finds it
+    def _release_queued(self) -> None:
+        """Give back the tasks claimed with an earlier one and not started (stopping, draining, disabled):
+        one call for them all, waiting out a Redis outage for ``lease_seconds`` at most (then their leases
+        hand them on)."""
+        waiting = [cur for cur in self.queued if not cur.lost.is_set()]
+        self.queued.clear()
+        if not waiting:
+            return
+        try:
+            statuses = self._redis(
+                lambda: [self.queue.release(self.id, cur.task) for cur in waiting],
+                give_up_when_stopping=False,
+                patience=self.settings.lease_seconds,
+            )
+            log.info("released %d tiles claimed and not started (%s)", len(waiting), ", ".join(sorted(set(statuses))))
+        except (redis.RedisError, GaveUp) as e:
+            log.warning("could not release %d tiles claimed and not started (%s); their leases will hand them on", len(waiting), e)
 
     def _drained(self) -> None:
         """Drained: the last upload finishes, the mark goes, the worker exits (code 0)."""
@@ -330,10 +393,13 @@ class Worker:
                 self._follow_mark(current)
                 if current is not None and not current.timed_out.is_set():
                     self._renew(current)
-                # Every task this worker holds keeps its lease: one rendering, those waiting
-                # for their upload (which may take long while the API is down), those uploading.
-                for held in [*(r.cur for r in self.pending), *self.uploading]:
-                    self._renew(held)
+                # Every task this worker holds keeps its lease: one rendering, those claimed with it
+                # and not started, those waiting for their upload (which may take long while the API
+                # is down), those uploading; all but the one rendering in one round trip.
+                held = [cur for cur in [*self.queued, *(r.cur for r in self.pending), *self.uploading] if not cur.uploaded.is_set()]
+                if held:
+                    for cur, status in zip(held, self.queue.renew_many(self.id, [c.task for c in held]), strict=True):
+                        self._renewed(cur, status)
                 self._flush_stale_uploads()
             except (redis.RedisError, OSError) as e:
                 log.debug("lease thread: Redis unreachable (%s)", e)
@@ -348,6 +414,9 @@ class Worker:
         if mark == "disabled" and current is not None and not current.cancelled.is_set():
             log.info("worker disabled: giving back %s of job %s", current.task.name, current.task.job)
             current.cancelled.set()
+        if mark == "disabled":
+            for waiting in list(self.queued):  # given back by the main thread as it comes to them
+                waiting.cancelled.set()
 
     # -- the per-task timeout ----------------------------------------------------------------
     def _timeout_message(self, cur: _InFlight) -> str:
@@ -421,7 +490,10 @@ class Worker:
     def _renew(self, cur: _InFlight) -> None:
         if cur.uploaded.is_set():
             return  # done: its entry is acked, there is no lease left to keep
-        status = self.queue.renew(self.id, cur.task, cur.progress)
+        self._renewed(cur, self.queue.renew(self.id, cur.task, cur.progress))
+
+    def _renewed(self, cur: _InFlight, status: str) -> None:
+        """What a renew's answer means for the task: done (its upload's), cancelled (its job), lost (taken over)."""
         if status == "done" or cur.uploaded.is_set():
             cur.uploaded.set()  # the upload completed it while this renew was on its way
         elif status == "cancelled" and not cur.cancelled.is_set():
@@ -491,16 +563,22 @@ class Worker:
         log.info("job %s: photon map of pass %d fetched (%d photons)", job_id, pass_index, len(photons))
         return photons
 
-    def _run_task(self, task: Task) -> None:
+    def _run_task(self, task: Task, cur: _InFlight | None = None) -> None:
+        """Render the task (``cur``: its record since it was claimed with an earlier one) and queue its upload."""
         if self.pending and self.pending[0].cur.task.job != task.job:
             self.flush_uploads()  # a batch is one job's
         with self.task_log.task(_log_key(task)):
-            self._run_task_logged(task)
+            self._run_task_logged(task, cur)
 
-    def _run_task_logged(self, task: Task) -> None:
+    def _run_task_logged(self, task: Task, waited: _InFlight | None) -> None:
         from .render import RenderCancelled
 
-        cur = _InFlight(task)
+        cur = waited or _InFlight(task)
+        if waited is not None:
+            if waited.lost.is_set() or waited.cancelled.is_set():
+                self._give_back(waited)  # taken over, or its job ended, while it waited: nothing to render
+                return
+            cur.started = cur.last_progress = time.monotonic()  # its timeouts count from its start
         self.current = cur
 
         def should_stop() -> bool:
@@ -542,6 +620,11 @@ class Worker:
         if not mine:
             self._after_hung(cur)
             return
+        if exr is not None:
+            self.tile_seconds.pop(task.job, None)
+            self.tile_seconds[task.job] = seconds  # the most recent job last
+            while len(self.tile_seconds) > 8:
+                self.tile_seconds.pop(next(iter(self.tile_seconds)))
         # Encode and upload in the background while the next task renders (one upload
         # at a time): the device does not idle for the HTTP round trip. The lease
         # thread keeps renewing the tasks waiting and uploading.

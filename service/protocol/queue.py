@@ -80,6 +80,9 @@ from .render_cache_index import RenderCacheIndex
 from .scripts import Scripts
 from .stats import TILE_SECONDS_BUCKETS, QueueStats
 from .tasks import FENCE_HEX_DIGITS, TASK_KINDS, Stage, Task, new_fence
+
+MAX_CLAIM_BATCH = 65  # tasks one claim hands out at most (claim.lua: `more` <= 64)
+CLAIM_FIELDS = 10  # claim.lua's fields per task
 from .tile_logs import TileLogs
 from .worker_control import WorkerControl
 from .worker_registration import WorkerRegistration
@@ -88,6 +91,7 @@ __all__ = [
     "FENCE_HEX_DIGITS",
     "GROUP",
     "MAX_BLOCK_SECONDS",
+    "MAX_CLAIM_BATCH",
     "SOCKET_TIMEOUT",
     "TASK_KINDS",
     "TILE_SECONDS_BUCKETS",
@@ -98,6 +102,11 @@ __all__ = [
     "connect",
     "new_fence",
 ]
+
+
+def _stream_id(entry_id: str) -> tuple[int, int]:
+    ms, _, seq = entry_id.partition("-")
+    return int(ms), int(seq or 0)
 
 
 def _finite_seconds(name: str, value: Any) -> float:
@@ -243,16 +252,56 @@ class Queue(
         self, worker: str, scan: int = 64, held: Iterable[Task] = (), tags: Iterable[str] = ()
     ) -> tuple[Task | None, str, str | None]:
         """`claim`, and why nothing was handed out: 'draining' or 'disabled' (the worker's control mark), else None."""
+        tasks, doorbell, why = self.claim_batch(worker, 0, "", scan, held, tags)
+        return (tasks[0] if tasks else None), doorbell, why
+
+    def claim_batch(
+        self, worker: str, more: int, more_job: str, scan: int = 64, held: Iterable[Task] = (), tags: Iterable[str] = ()
+    ) -> tuple[list[Task], str, str | None]:
+        """`claim_for`, and up to ``more`` more tiles at once where the first task is a tile of job ``more_job``:
+        the tiles that follow it in the queue, while they are that job's (and of its frame, in a sequence).
+        Each is claimed exactly as one claim takes a tile (its own fence, lease, attempt and events): the
+        worker renews every one it holds until its upload is answered, so a worker killed with tiles still
+        waiting loses only them to their leases. ([], doorbell, why) when nothing was handed out."""
+        if not 0 <= more <= MAX_CLAIM_BATCH - 1:
+            raise ValueError(f"more: {more} is not in [0, {MAX_CLAIM_BATCH - 1}]")
         fences = new_fence(), new_fence()
         while fences[0] == fences[1]:
             fences = fences[0], new_fence()
         mine = ",".join(f"{t.stream} {t.entry_id}" for t in held)
-        res = self.scripts.claim(args=[self.prefix, worker, self.lease_ms, self.max_attempts, int(scan), *fences, mine, ",".join(tags)])
+        res = self.scripts.claim(
+            args=[self.prefix, worker, self.lease_ms, self.max_attempts, int(scan), *fences, mine, ",".join(tags), int(more), more_job]
+        )
         if res[0] == "":
-            return None, res[1], res[2] if len(res) > 2 else None
-        sk, eid, jid, n, fence, attempts, ticket, kind, first, spp = res
-        samples = (int(first or 0), int(spp)) if spp else None
-        return Task(jid, int(n), fence, int(attempts), sk, eid, int(ticket), kind, samples), "", None
+            return [], res[1], res[2] if len(res) > 2 else None
+        tasks = []
+        for i in range(0, len(res), CLAIM_FIELDS):
+            sk, eid, jid, n, fence, attempts, ticket, kind, first, spp = res[i : i + CLAIM_FIELDS]
+            samples = (int(first or 0), int(spp)) if spp else None
+            tasks.append(Task(jid, int(n), fence, int(attempts), sk, eid, int(ticket), kind, samples))
+        return tasks, "", None
+
+    def work_above(self, stream: str) -> bool:
+        """Whether a band of a higher priority than the task stream ``stream``'s has a task not handed out
+        yet: a worker holding tiles it claimed together gives back those not started (plain reads: a
+        sorted-set range, and only where there are higher bands, their streams' ends and group)."""
+        priority = int(stream.rsplit(":", 1)[1])
+        bands = cast("list[str]", self.r.zrangebyscore(self._k("bands"), f"({priority}", "+inf"))
+        if not bands:
+            return False
+        p = self.r.pipeline(transaction=False)
+        for b in bands:
+            sk = self._k("tasks", f"{int(float(b)):03d}")
+            p.xrevrange(sk, count=1)
+            p.xinfo_groups(sk)
+        out = p.execute(raise_on_error=False)
+        for last, groups in zip(out[::2], out[1::2], strict=True):
+            if isinstance(last, Exception) or isinstance(groups, Exception) or not last:
+                continue
+            delivered = next((g["last-delivered-id"] for g in groups if g["name"] == GROUP), "0-0")
+            if _stream_id(last[0][0]) > _stream_id(delivered):
+                return True
+        return False
 
     def wait_for_work(self, after: str, timeout: float) -> bool:
         """Block until the doorbell rings after ``after`` (or the timeout); True if it rang."""
@@ -265,6 +314,14 @@ class Queue(
         return self.scripts.renew(
             args=[self.prefix, worker, task.job, task.tile, task.fence, task.stream, task.entry_id, progress, task.kind, self.lease_ms]
         )
+
+    def renew_many(self, worker: str, tasks: Iterable[Task]) -> list[str]:
+        """`renew` of each task (no progress) in one round trip: a worker's tiles waiting to render or upload."""
+        p = self.r.pipeline(transaction=False)
+        for task in tasks:
+            args = [self.prefix, worker, task.job, task.tile, task.fence, task.stream, task.entry_id, "", task.kind, self.lease_ms]
+            self.scripts.renew(args=args, client=p)
+        return cast("list[str]", p.execute())
 
     def fail(self, worker: str, task: Task, error: str, log_lines: list[str]) -> str:
         """Report a failed tile: 'requeued', 'failed' (the job failed) or 'stale'."""

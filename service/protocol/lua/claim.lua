@@ -1,8 +1,9 @@
 -- ARGV: P, worker, lease_ms, max_attempts, scan, fence, other fence, held ("stream entry,stream entry,..."),
--- the worker's tags ("a,b")
+-- the worker's tags ("a,b"), more (up to this many more tiles, see below; absent: 0), more_job (the job they may be of)
 local worker, lease_ms, max_attempts, scan = ARGV[2], tonumber(ARGV[3]), tonumber(ARGV[4]), tonumber(ARGV[5])
 local fence_a, fence_b = ARGV[6], ARGV[7]
-if not (count_arg(lease_ms) and count_arg(max_attempts) and count_arg(scan)) then return redis.error_reply('claim: bad numbers') end
+local more, more_job = tonumber(ARGV[10] or '0'), ARGV[11] or ''
+if not (count_arg(lease_ms) and count_arg(max_attempts) and count_arg(scan) and count_arg(more) and more <= 64) then return redis.error_reply('claim: bad numbers') end
 if fence_a == fence_b or fence_a == '' or fence_b == '' then return redis.error_reply('claim: two distinct fences are needed') end
 local held = {}
 for item in string.gmatch(ARGV[8] or '', '[^,]+') do held[item] = true end
@@ -97,6 +98,43 @@ for _, b in ipairs(redis.call('ZREVRANGE', P .. ':bands', 0, -1)) do
   end
   if result then break end
   if redis.call('XLEN', sk) == 0 then redis.call('ZREM', P .. ':bands', b) end
+end
+-- More tiles at once (a worker's small, fast tiles: one claim's round trip and script for several): the entries
+-- that follow the one just claimed in its stream, while they are tiles of the job `more_job` (the one whose tile
+-- time the worker sized `more` from) and, in a sequence, of the same frame (a frame's renderer is made by one
+-- worker). Each is claimed as the first was (its own fence, lease and attempt): nothing is taken over here, and
+-- an entry of anything else stays in the stream for the next claim (peeked at, not read).
+if result and more > 0 and result[3] == more_job and result[8] == 'tile' then
+  local sk, jid = result[1], result[3]
+  local ft = frame_tiles_of(jid)
+  local frame = ft > 0 and math.floor(tonumber(result[4]) / ft) or 0
+  local function last_delivered()
+    for _, g in ipairs(redis.call('XINFO', 'GROUPS', sk)) do
+      local f = {}
+      for i = 1, #g, 2 do f[g[i]] = g[i + 1] end
+      if f['name'] == 'workers' then return f['last-delivered-id'] end
+    end
+    return nil
+  end
+  local taken, peeks = 0, 0
+  while taken < more and peeks < more + scan do
+    peeks = peeks + 1
+    local last = last_delivered()
+    if not last then break end
+    local next_entry = redis.call('XRANGE', sk, '(' .. last, '+', 'COUNT', 1)[1]
+    if not next_entry then break end
+    local f = {}
+    for i = 1, #next_entry[2], 2 do f[next_entry[2][i]] = next_entry[2][i + 1] end
+    local n = tonumber(f['tile'] or '')
+    if f['job'] ~= jid or (f['kind'] or 'tile') ~= 'tile' or not n or (ft > 0 and math.floor(n / ft) ~= frame) then break end
+    local rd = redis.call('XREADGROUP', 'GROUP', 'workers', worker, 'COUNT', 1, 'STREAMS', sk, '>')
+    if not rd then break end
+    local extra = adopt(sk, rd[1][2][1], false)  -- nil: a stale entry, dropped (the next one is looked at)
+    if extra then
+      for _, v in ipairs(extra) do table.insert(result, v) end
+      taken = taken + 1
+    end
+  end
 end
 -- Tasks of jobs this worker is blocklisted for go back, behind the others.
 for _, bl in ipairs(blocked) do
