@@ -106,7 +106,7 @@ log = logging.getLogger("clfarm.worker")
 
 T = TypeVar("T")
 
-PRIORITY_CHECK_SECONDS = 0.05  # how late a higher-priority job may see a worker's tiles claimed together go back
+PRIORITY_CHECK_SECONDS = 0.1  # how late a higher-priority job may see a worker's tiles claimed together go back
 EXIT_TASK_TIMEOUT = 75  # EX_TEMPFAIL: a task hung past tile_timeout_seconds; restart this worker
 
 
@@ -257,6 +257,7 @@ class Worker:
                         self._redis(functools.partial(self.queue.wait_for_work, doorbell, idle_wait))
                     continue
                 self.queued.extend(_InFlight(t) for t in tasks[1:])  # renewed by the lease thread from now on
+                self._priority_checked = time.monotonic()  # the claim found nothing of a higher priority
                 self._run_task(tasks[0])
         except GaveUp:
             pass  # stopping while Redis or the API was down
@@ -331,6 +332,7 @@ class Worker:
             return self.queue.work_above(self.queued[0].task.stream)
         except redis.RedisError:
             return False  # the claim after these finds it
+
     def _release_queued(self) -> None:
         """Give back the tasks claimed with an earlier one and not started (stopping, draining, disabled):
         one call for them all, waiting out a Redis outage for ``lease_seconds`` at most (then their leases

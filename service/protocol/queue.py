@@ -80,12 +80,12 @@ from .render_cache_index import RenderCacheIndex
 from .scripts import Scripts
 from .stats import TILE_SECONDS_BUCKETS, QueueStats
 from .tasks import FENCE_HEX_DIGITS, TASK_KINDS, Stage, Task, new_fence
-
-MAX_CLAIM_BATCH = 65  # tasks one claim hands out at most (claim.lua: `more` <= 64)
-CLAIM_FIELDS = 10  # claim.lua's fields per task
 from .tile_logs import TileLogs
 from .worker_control import WorkerControl
 from .worker_registration import WorkerRegistration
+
+MAX_CLAIM_BATCH = 65  # tasks one claim hands out at most (claim.lua: `more` <= 64)
+CLAIM_FIELDS = 10  # claim.lua's fields per task
 
 __all__ = [
     "FENCE_HEX_DIGITS",
