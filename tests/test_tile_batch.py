@@ -88,7 +88,10 @@ def test_kill_9_of_a_worker_holding_a_batch_loses_and_doubles_nothing(tmp_path):
     reference = render_in_process(raw)
     with start_farm(tmp_path / "farm", workers=0, lease=1.0) as farm:
         victim = farm.add_worker(CLFARM_WORKER_ID="victim", CLFARM_UPLOAD_BATCH_TILES="64", CLFARM_UPLOAD_BATCH_SECONDS="60")
-        farm.add_worker(CLFARM_UPLOAD_BATCH_TILES="4")
+        # The other worker claims one tile at a time: where the tiles come out faster than calibrated it
+        # would otherwise claim most of the job at once (claim_batch_seconds) and leave the victim none to hold.
+        # The victim may claim several: those it has not started are lost to the kill too, and retaken.
+        farm.add_worker(CLFARM_UPLOAD_BATCH_TILES="4", CLFARM_CLAIM_BATCH_SECONDS="0")
         farm.wait_workers(2)
         jid = farm.client.submit(raw, no_cache=True)["id"]
         deadline = time.monotonic() + 60
