@@ -73,12 +73,16 @@ def reference(o, d, centres, maps):
     return t, normal, cos
 
 
-def trace_at(spheres: np.ndarray, ms: MovingSpheres, o: np.ndarray, d: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(closest hits (t, u, v, prim bits) (n, 4), occluded (n,)) of rays at their times through a BVH of the spheres."""
+def trace_at(
+    spheres: np.ndarray, ms: MovingSpheres | None, o: np.ndarray, d: np.ndarray, times: np.ndarray, **geometry
+) -> tuple[np.ndarray, np.ndarray]:
+    """(closest hits (t, u, v, prim bits) (n, 4), occluded (n,)) of rays at their times through a BVH of the spheres
+    (``geometry``: ``triangles`` and the builder's other inputs, disks: tests/test_motion_disks.py)."""
     import pyopencl as cl
 
     dev = device()
-    geo = GeometryBuffers.build(np.zeros((0, 3, 3), np.float32), spheres, moving_spheres=ms).upload(dev)
+    triangles = geometry.pop("triangles", np.zeros((0, 3, 3), np.float32))
+    geo = GeometryBuffers.build(triangles, spheres, moving_spheres=ms, **geometry).upload(dev)
     n = len(o)
     org = np.concatenate([o, np.full((n, 1), 3.0e38, np.float32)], 1).astype(np.float32)
     dirs = np.concatenate([d, times[:, None]], 1).astype(np.float32)

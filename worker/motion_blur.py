@@ -21,8 +21,11 @@ rectangle, quad, box, any tessellated shape) whose transform differs over the sh
 moves its triangles rigidly with it: the frame's world triangles are carried to each step
 by the step's transform times the inverse of the frame's (`moving_triangles`). A moving
 ellipsoid (a sphere whose transform scales unevenly) is a moving sphere with its map A at
-each step, linear between them (`moving_spheres`). What else might move over the shutter
-(emitters, disks) the contract refuses (`timeline.shutter_problems`).
+each step, linear between them (`moving_spheres`). A moving disk's centre and half-axes are
+carried to each step as its bounding square's triangles would be, linear between them
+(`moving_disks`); its square's triangles keep their motion rows for shading (`motion_table`).
+What else might move over the shutter (emitters) the contract refuses
+(`timeline.shutter_problems`).
 """
 
 from __future__ import annotations
@@ -35,11 +38,12 @@ import numpy as np
 
 from service.scene import Scene, SceneError
 from service.scene.camera import Camera
-from service.scene.shapes import Sphere
+from service.scene.shapes import Disk, Sphere
 from service.scene.shutter_keys import AUTO_MAX_STEPS, CHORD_TOLERANCE, PROBE_INTERVALS, camera_inputs, camera_keys, shutter_times
 from service.scene.timeline import motion_problem, scene_at_time, shutter_open, targets_of, track_values
 from service.settings import get_settings
 
+from .bvh.disks import Disks
 from .bvh.ellipsoids import MovingSpheres
 from .bvh.moving_triangles import MovingTriangles
 
@@ -220,7 +224,9 @@ def moving_triangles(
         return MovingTriangles.none()
     owner = np.asarray(shape_of_triangle)
     mine_of = {
-        si: np.nonzero(owner == si)[0] for si, shape in enumerate(scene.shapes) if not isinstance(shape, Sphere) and si in steps.matrices
+        si: np.nonzero(owner == si)[0]
+        for si, shape in enumerate(scene.shapes)
+        if not isinstance(shape, (Sphere, Disk)) and si in steps.matrices  # (a disk moves as one: `moving_disks`)
     }
     _check_segments(sum(len(mine) for mine in mine_of.values()), len(steps.times))
     index, verts = [], []
@@ -235,6 +241,31 @@ def moving_triangles(
     if not index:
         return MovingTriangles.none()
     return MovingTriangles(np.concatenate(index).astype(np.int64), np.concatenate(verts, axis=1), np.asarray(steps.times, np.float64))
+
+
+def moving_disks(scene: Scene, disks: Disks, shape_of_triangle: np.ndarray | None, ends: Ends | Literal[False] = False) -> Disks:
+    """``disks`` (the compiled frame's; their triangles' shapes ``shape_of_triangle`` names) with the motion of those
+    whose shape's transform changes over the shutter: the frame's world centre and half-axes carried by
+    M_step M_frame^-1 (float64) to every step, as `moving_triangles` carries a triangle shape's vertices (so a
+    flipped disk's exchanged axes move with it). ``ends``: `shutter_steps(scene)` if already evaluated."""
+    steps = _ends(scene, ends) if shape_of_triangle is not None and len(disks) else None
+    if steps is None or shape_of_triangle is None:
+        return disks
+    shape_of = np.asarray(shape_of_triangle)[np.asarray(disks.triangles, np.int64)[:, 0]]
+    moving = np.array([int(si) in steps.matrices for si in shape_of], bool)
+    if not moving.any():
+        return disks
+    _check_segments(int(moving.sum()), len(steps.times))
+    frame = np.stack([disks.centre, disks.a, disks.b], axis=1).astype(np.float64)  # (k, 3, 3): c, a, b
+    motion = np.repeat(frame[None], len(steps.times), axis=0)
+    for i in np.nonzero(moving)[0]:
+        shape = scene.shapes[int(shape_of[i])]
+        to_frame = np.linalg.inv(shape.matrix())
+        for k, mk in enumerate(steps.matrices[int(shape_of[i])]):
+            carry = mk @ to_frame
+            motion[k, i, 0] = carry[:3, :3] @ frame[i, 0] + carry[:3, 3]
+            motion[k, i, 1:] = frame[i, 1:] @ carry[:3, :3].T  # the axes: the linear part only
+    return Disks(disks.triangles, disks.centre, disks.a, disks.b, moving=moving, times=np.asarray(steps.times, np.float64), motion=motion)
 
 
 def _check_segments(n_moving: int, k: int) -> None:

@@ -53,7 +53,7 @@ from .bvh.ellipsoids import Ellipsoids, MovingSpheres
 from .bvh.moving_triangles import MovingTriangles
 from .fresnel_diffuse import diffuse_fresnel_reflectance
 from .geometry import find_parallelograms
-from .motion_blur import Ends, camera_motion, motion_table, moving_spheres, moving_triangles, shutter_steps
+from .motion_blur import Ends, camera_motion, motion_table, moving_disks, moving_spheres, moving_triangles, shutter_steps
 from .rough_coat_transmittance import RES as ROUGH_COAT_RES
 from .rough_coat_transmittance import RoughCoat, rough_plastic_coat
 from .surface_maps import link_maps, maps_record, needs_tangents
@@ -763,7 +763,7 @@ def compile_scene(
     tri_motion, motion_rows = motion_table(scene, ends, owner)
     if motion_rows is not None:  # their normals are turned to the ray's time (kernels/scene/scene_data.cl)
         tri_info[motion_rows >= 0, 3] |= PRIM_FLAG_MOVING
-    disks = _disks(disk_parts)
+    disks = moving_disks(scene, _disks(disk_parts), owner, ends)  # (a moving disk's segments: worker/bvh/disks.py)
     if on_geometry is not None:  # the BVH can start: what follows is shading data
         on_geometry(GeometryInput(triangles, spheres_a, pairs, ellipsoids, moving, moving_tris, alpha_masks, disks))
     lights, power = _lights(scene, triangles, tri_info, spheres_a, sphere_info_a, emissions_a, envmap, disks)

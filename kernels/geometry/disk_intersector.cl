@@ -20,20 +20,50 @@
 
 #include "geometry/moving_triangle_intersector.cl"
 
-// DISK_TEST_DEFINE(P, RT) defines P##_hit(record, ray, &bu, &bv): the hit distance (> 0 where the
+// DISK_TEST_DEFINE(P, RT) defines P##_hit(record, ray, time, &bu, &bv): the hit distance (> 0 where the
 // ray hits the disk; -1 where not) and the barycentrics of the hit in the record's triangle. RT is
-// the rays' type (float for one ray, lf for a packet of rays).
+// the rays' type (float for one ray, lf for a packet of rays, each lane with its own time).
+//
+// A record marked moving (DSK_MOVING_ROW: a segment of a disk that moves while the shutter is open, MDK_*
+// words) has its centre and half-axes linear over the segment, c(s) = c0 + s dc, a(s), b(s) likewise, as its
+// bounding square's triangles would move (worker/motion_blur.py: moving_disks): a ray at time u outside the
+// segment's [t_lo, t_hi) misses it; inside, at the segment's own time s = (u - t_lo) / (t_hi - t_lo), the plane's
+// normal is n = a(s) x b(s) (not unit: the plane test and the duals need none) and the dual vectors are
+// gx = (b x n) / n.n, gy = (n x a) / n.n. The union of the segment's boxes at its two steps bounds it in between:
+// along axis i the disk's support c_i(s) +- sqrt(a_i(s)^2 + b_i(s)^2) is a norm of an affine function of s,
+// convex (worker/bvh/disks.py: Disks.boxes).
 #define DISK_TEST_DEFINE(P, RT)                                                                                 \
-inline RT P##_hit(__global const float* restrict e, RT ox, RT oy, RT oz, RT dx, RT dy, RT dz, RT* bu, RT* bv) { \
-    const float nx = e[DSK_N_X_ROW], ny = e[DSK_N_Y_ROW], nz = e[DSK_N_Z_ROW];                                 \
-    const RT qx = e[DSK_C_X_ROW] - ox, qy = e[DSK_C_Y_ROW] - oy, qz = e[DSK_C_Z_ROW] - oz; /* c - o */         \
+inline RT P##_hit(__global const float* restrict e, RT ox, RT oy, RT oz, RT dx, RT dy, RT dz, RT ray_time,      \
+                  RT* bu, RT* bv) {                                                                             \
+    RT nx = e[DSK_N_X_ROW], ny = e[DSK_N_Y_ROW], nz = e[DSK_N_Z_ROW];                                           \
+    RT cx = e[DSK_C_X_ROW], cy = e[DSK_C_Y_ROW], cz = e[DSK_C_Z_ROW];                                           \
+    RT gxx = e[DSK_GX_X_ROW], gxy = e[DSK_GX_Y_ROW], gxz = e[DSK_GX_Z_ROW];                                     \
+    RT gyx = e[DSK_GY_X_ROW], gyy = e[DSK_GY_Y_ROW], gyz = e[DSK_GY_Z_ROW];                                     \
+    RT within = (RT)(1.0f);                                                                                     \
+    if (e[DSK_MOVING_ROW] != 0.0f) { /* (uniform over the packet: one record) */                                \
+        const RT s = (ray_time - e[MDK_T_LO_ROW]) * e[MDK_T_INV_ROW];                                           \
+        within = (ray_time >= e[MDK_T_LO_ROW]) & (ray_time < e[MDK_T_HI_ROW]) ? (RT)(1.0f) : (RT)(0.0f);        \
+        cx = e[MDK_C0_X_ROW] + s * e[MDK_DC_X_ROW], cy = e[MDK_C0_Y_ROW] + s * e[MDK_DC_Y_ROW];                 \
+        cz = e[MDK_C0_Z_ROW] + s * e[MDK_DC_Z_ROW];                                                             \
+        const RT ax = e[MDK_A0_X_ROW] + s * e[MDK_DA_X_ROW], ay = e[MDK_A0_Y_ROW] + s * e[MDK_DA_Y_ROW];        \
+        const RT az = e[MDK_A0_Z_ROW] + s * e[MDK_DA_Z_ROW];                                                    \
+        const RT bx = e[MDK_B0_X_ROW] + s * e[MDK_DB_X_ROW], by = e[MDK_B0_Y_ROW] + s * e[MDK_DB_Y_ROW];        \
+        const RT bz = e[MDK_B0_Z_ROW] + s * e[MDK_DB_Z_ROW];                                                    \
+        nx = ay * bz - az * by, ny = az * bx - ax * bz, nz = ax * by - ay * bx;                                 \
+        const RT nn = nx * nx + ny * ny + nz * nz;                                                              \
+        const RT inv = nn > 0.0f ? 1.0f / nn : (RT)(0.0f);                                                      \
+        gxx = (by * nz - bz * ny) * inv, gxy = (bz * nx - bx * nz) * inv, gxz = (bx * ny - by * nx) * inv;      \
+        gyx = (ny * az - nz * ay) * inv, gyy = (nz * ax - nx * az) * inv, gyz = (nx * ay - ny * ax) * inv;      \
+        within = nn > 0.0f ? within : (RT)(0.0f);                                                               \
+    }                                                                                                           \
+    const RT qx = cx - ox, qy = cy - oy, qz = cz - oz; /* c - o */                                              \
     const RT den = dx * nx + dy * ny + dz * nz;                                                                 \
     const RT num = qx * nx + qy * ny + qz * nz;                                                                 \
     const RT t = num / (den != 0.0f ? den : (RT)(1.0f));                                                        \
     const RT px = t * dx - qx, py = t * dy - qy, pz = t * dz - qz; /* p - c */                                  \
-    const RT x = px * e[DSK_GX_X_ROW] + py * e[DSK_GX_Y_ROW] + pz * e[DSK_GX_Z_ROW];                           \
-    const RT y = px * e[DSK_GY_X_ROW] + py * e[DSK_GY_Y_ROW] + pz * e[DSK_GY_Z_ROW];                           \
-    const RT ok = (den != 0.0f) & (t > 0.0f) & (x * x + y * y <= 1.0f) ? (RT)(1.0f) : (RT)(0.0f);              \
+    const RT x = px * gxx + py * gxy + pz * gxz;                                                                \
+    const RT y = px * gyx + py * gyy + pz * gyz;                                                                \
+    const RT ok = (den != 0.0f) & (t > 0.0f) & (x * x + y * y <= 1.0f) & (within > 0.0f) ? (RT)(1.0f) : (RT)(0.0f); \
     *bu = 0.5f * (x - y);                                                                                       \
     *bv = 0.5f * (y + 1.0f);                                                                                    \
     return ok > 0.0f ? t : (RT)(-1.0f);                                                                         \

@@ -171,7 +171,7 @@ inline bool ell_packet_hit(__global const float* restrict pk, float3 o, float3 d
         const float kind = e[ELL_KIND_ROW];
         const float th = kind == (float)LANE_MOVING_SPHERE     ? msp_ray_hit(e, o.x, o.y, o.z, d.x, d.y, d.z, time, &nu, &nv)
                          : kind == (float)LANE_MOVING_TRIANGLE ? mtr_ray_hit(e, o.x, o.y, o.z, d.x, d.y, d.z, time, &nu, &nv)
-                         : kind == (float)LANE_DISK            ? dsk_ray_hit(e, o.x, o.y, o.z, d.x, d.y, d.z, &nu, &nv)
+                         : kind == (float)LANE_DISK            ? dsk_ray_hit(e, o.x, o.y, o.z, d.x, d.y, d.z, time, &nu, &nv)
                                                                : ell_ray_hit(e, o.x, o.y, o.z, d.x, d.y, d.z, &nu, &nv);
         if (th > 0.0f && th < *t) {
             found = true;

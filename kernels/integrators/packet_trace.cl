@@ -103,7 +103,7 @@ inline lf pt_sph(__global const float* restrict pk, int k, const PacketRays* R, 
         if (e[ELL_KIND_ROW] == (float)LANE_MOVING_TRIANGLE)  // (nu, nv): the barycentrics
             return mtr_rays_hit(e, R->o.x, R->o.y, R->o.z, R->d.x, R->d.y, R->d.z, R->time, nu, nv);
         if (e[ELL_KIND_ROW] == (float)LANE_DISK)  // (nu, nv): the barycentrics in its triangle
-            return dsk_rays_hit(e, R->o.x, R->o.y, R->o.z, R->d.x, R->d.y, R->d.z, nu, nv);
+            return dsk_rays_hit(e, R->o.x, R->o.y, R->o.z, R->d.x, R->d.y, R->d.z, R->time, nu, nv);
         return ell_rays_hit(e, R->o.x, R->o.y, R->o.z, R->d.x, R->d.y, R->d.z, nu, nv);
     }
     const sph_raysQuadratic q = sph_rays_quadratic(pk, k, R->o.x, R->o.y, R->o.z, R->d.x, R->d.y, R->d.z, R->a, R->inva);

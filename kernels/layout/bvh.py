@@ -35,7 +35,9 @@
   triangle (prim >= 0, barycentric u, v) as the triangle tree's do. A disk is a record lane
   too (`DISK`, kind LANE_DISK; kernels/geometry/disk_intersector.cl; worker/bvh/disks.py):
   its hit reports the first triangle of its bounding square with that triangle's
-  barycentrics (affine over the whole square), so that shading reads the triangle's data.
+  barycentrics (affine over the whole square), so that shading reads the triangle's data. A
+  segment of a disk that moves while the shutter is open is such a lane too, its record marked
+  moving and going on as `MOVING_DISK` (c, a, b at the segment's two steps).
 """
 
 from __future__ import annotations
@@ -97,9 +99,21 @@ MOVING_TRIANGLE = Rows(
 )
 DISK = Rows(
     "DSK",
-    ("c_x", "c_y", "c_z", "n_x", "n_y", "n_z", "gx_x", "gx_y", "gx_z", "gy_x", "gy_y", "gy_z", "id", "pad0", "pad1", "kind"),
+    ("c_x", "c_y", "c_z", "n_x", "n_y", "n_z", "gx_x", "gx_y", "gx_z", "gy_x", "gy_y", "gy_z", "id", "moving", "pad1", "kind"),
     doc="one disk's record (words): centre c, unit normal n, the dual vectors gx, gy of its half-axes a, b "
-    "(x = gx.(p - c), y = gy.(p - c) for p = c + x a + y b), the id of the triangle whose barycentrics a hit reports",
+    "(x = gx.(p - c), y = gy.(p - c) for p = c + x a + y b), the id of the triangle whose barycentrics a hit reports, "
+    "moving (1: a segment of a disk that moves while the shutter is open, whose record goes on as MOVING_DISK's)",
+)
+MOVING_DISK = Rows(
+    "MDK",
+    (
+        *DISK.rows,
+        *(f"{v}_{a}" for v in ("c0", "dc", "a0", "da", "b0", "db") for a in "xyz"),
+        *("t_lo", "t_hi", "t_inv", "pad2", "pad3", "pad4"),
+    ),
+    doc="one moving disk segment's record (words): a DISK record with moving 1 (its c, n, gx, gy unused), then the "
+    "centre c and half-axes a, b at the segment's first time step and their changes to its second (linear in "
+    "between), the segment's time interval [t_lo, t_hi) over the shutter and 1 / its width",
 )
 LANE_RECORDS = Constants(
     {"LANE_ELLIPSOID": 0, "LANE_MOVING_SPHERE": 1, "LANE_MOVING_TRIANGLE": 2, "LANE_DISK": 3}, "the kinds of a sphere packet's record lanes"
@@ -131,6 +145,7 @@ FAMILY = (
     MOVING_ELLIPSOID,
     MOVING_TRIANGLE,
     DISK,
+    MOVING_DISK,
     LANE_RECORDS,
     LEAF_KINDS,
     CONSTANTS,

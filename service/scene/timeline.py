@@ -447,9 +447,8 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     """What motion blur cannot render yet: only the path integrator draws it; the camera's keys over each frame's
     shutter, exactly those the worker renders between (`shutter_keys.camera_keys`), must be valid cameras whose
     chords pass through no degenerate one (refused by camera.shutter, naming the frame); of the shapes that move
-    while the shutter is open, spheres and ellipsoids and triangle shapes (meshes, rectangles, quads, boxes,
-    tessellated shapes), not disks or emitters: those are refused by their field, at the first frame where they
-    move."""
+    while the shutter is open, spheres and ellipsoids, disks and triangle shapes (meshes, rectangles, quads, boxes,
+    tessellated shapes), not emitters: those are refused by their field, at the first frame where they move."""
     from .shutter_keys import camera_keys  # it reads the tracks through this module
 
     if not shutter_open(scene):
@@ -477,9 +476,7 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
 
 def motion_problem(s0, s1) -> str | None:
     """Why the shape cannot move from s0 (the shutter's open) to s1 (its close), or None."""
-    if s0.type == "disk":
-        return "a disk moves while the shutter is open; motion blur does not move disks (yet)"
-    if s0.type != "sphere":  # its triangles move linearly between their ends (worker/motion_blur.py: moving_triangles)
+    if s0.type != "sphere":  # its triangles (a disk: its centre and axes) move linearly between steps (worker/motion_blur.py)
         if s0.is_emitter() or s1.is_emitter():
             return f"an emitting {s0.type} moves while the shutter is open; moving lights are not blurred (yet)"
         return None
