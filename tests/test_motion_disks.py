@@ -122,6 +122,31 @@ def test_segment_boxes_hold_the_disk_between_their_steps():
         assert np.all(seg_lo <= want_lo) and np.all(seg_lo >= want_lo - 1e-4) and np.all(seg_hi >= want_hi) and np.all(seg_hi <= want_hi + 1e-4)
 
 
+@pytest.mark.parametrize("mirror", [False, True])
+def test_a_compiled_moving_disk_is_the_shape_at_every_step(mirror):
+    """The frame's (c, a, b) carried to each step are the shape's own there, also flipped or mirrored (where the
+    square's axes exchange roles), its square's triangles leave the triangle tree's moving triangles (the disk
+    moves as one) and keep their motion rows for shading."""
+    from worker.motion_blur import shutter_steps
+    from worker.scene_compile import PRIM_FLAG_MOVING, _disk_square, compile_scene
+
+    d = tumbling(8)
+    d["shapes"][0]["flip_normals"] = True
+    if mirror:
+        d["shapes"][0]["transform"] = [{"scale": [-1.4, 0.5, 1.0]}]
+        for key in d["animation"]["tracks"][0]["keys"]:
+            key["value"]["scale"] = [-1.4, 0.5, 1.0]
+    scene = scene_at(validate_scene(d), FRAME)
+    cs = compile_scene(scene)
+    disks, steps = cs.disks, shutter_steps(scene)
+    assert steps is not None and disks.n_moving() == 1 and len(disks.times) == len(steps.times) > 2
+    for k, u in enumerate(steps.times):
+        shape = scene_at_time(scene, FRAME - 0.5 + u).shapes[0]
+        np.testing.assert_allclose(disks.motion[k, 0], np.stack(_disk_square(shape)[2]), atol=1e-9)
+    assert np.all(cs.tri_info[disks.triangle_ids(), 3] & PRIM_FLAG_MOVING)
+    assert not len(cs.moving_triangles)  # the rectangle holds still, the disk moves as a disk
+
+
 def q_axis(degrees: float, axis=(0.4, 0.8, 0.45)) -> list[float]:
     h = np.radians(degrees) / 2
     u = np.asarray(axis) / np.linalg.norm(axis)
@@ -129,10 +154,10 @@ def q_axis(degrees: float, axis=(0.4, 0.8, 0.45)) -> list[float]:
 
 
 def tumbling(spp: int, shutter=(-0.5, 0.5), tile: int = 32, seed: int = 5) -> dict:
-    """An elliptic disk turning 50° per frame about an oblique axis (its normal turns too) and sliding right, in front
-    of a wall; the shutter [-0.5, 0.5] of frame 2 sees 50° of its turn."""
+    """An elliptic disk turning 70° per frame about an oblique axis (its normal turns too) and sliding right, in front
+    of a wall; the shutter [-0.5, 0.5] of frame 2 sees 70° of its turn."""
     keys = [
-        {"frame": f, "value": {"translate": [0.4 * (f - 2), 0, 0], "rotate": q_axis(50 * (f - 2)), "scale": [1.4, 0.5, 1.0]}}
+        {"frame": f, "value": {"translate": [0.8 * (f - 2), 0, 0], "rotate": q_axis(70 * (f - 2)), "scale": [1.4, 0.5, 1.0]}}
         for f in (1, 2, 3)
     ]
     return {
@@ -176,6 +201,7 @@ def test_a_tumbling_disk_converges_to_the_average_of_stills(stills):
 
     sharp = error(render(tumbling(64, shutter=(0.0, 0.0))))
     coarse, fine = error(render(tumbling(32))), error(render(tumbling(256)))
+    # measured (32 / 256 spp against 24 stills at 8 spp): 0.0047 / 0.0026, the sharp frame 0.0087
     assert fine < 0.75 * coarse and fine < 0.5 * sharp, (coarse, fine, sharp)
 
 

@@ -237,6 +237,9 @@ def build_bvh(
     out["n_moving_triangles"] = len(moving_triangles) if moving_triangles is not None else 0
     out["motion_steps"] = max((len(x.times) for x in (moving_spheres, moving_triangles) if x is not None and len(x)), default=0)
     out["n_disks"] = len(disks) if disks is not None else 0
+    out["n_moving_disks"] = disks.n_moving() if disks is not None else 0
+    if disks is not None and disks.n_moving() and disks.times is not None:
+        out["motion_steps"] = max(out["motion_steps"], len(disks.times))
     out["n_primitives"] = len(tris) - out["parallelograms"] + len(sph)
     return BVH(nodes=nodes, prims=prims, root=root, packet_width=packet_width, build_seconds=seconds, stats=out)
 
