@@ -1,7 +1,7 @@
 """The cost of motion blur: the same scene rendered with the shutter closed and open.
 
 ``python -m bench.motion_blur [--triangles 100000] [--spheres 400] [--spp 16] [--size 128] [--rounds 2] [--travel 0.2]
-[--steps 2,4,8,16] [--cases still,blur,pan,mstill,mesh,turn,ellipsoids]``
+[--steps 2,4,8,16] [--cases still,blur,pan,mstill,mesh,turn,ellipsoids,disks]``
 
 The scene: a static mesh of about ``--triangles`` triangles (a finely cut
 terrain-like sheet, the background) and ``--spheres`` spheres that move across
@@ -24,6 +24,10 @@ the path integrator in process (worker.render.render_frame), interleaved rounds:
   their transform) moving as in ``blur``, with the shutter closed and open: each is a mapped moving-sphere
   lane (its map A at the segment's ends, inverted at the ray's time); ``eblur/blur`` is what the map costs
   over a round moving sphere, ``eblur/estill`` what the blur costs over still ellipsoids.
+* ``dstill`` and ``dblur`` (case ``disks``): the spheres replaced by disks of the same centres and radii (each
+  tilted at random), moving as in ``blur``, with the shutter closed and open: each moving disk is a MOVING_DISK
+  record lane (its centre and axes at the segment's ends, its plane and duals formed at the ray's time);
+  ``dblur/dstill`` is what the blur costs over still disks.
 
 * ``mstill`` and ``mesh``: the spheres held still and the ≥100k-triangle sheet moving
   (a transform track: it slides by ``--travel`` (0.2, about 5.6 of its cells) and
@@ -76,6 +80,7 @@ def scene(
     steps: int | None = None,
     turn: float = 0.0,
     ellipsoids: bool = False,
+    disks: bool = False,
 ) -> dict:
     """The benchmark's scene: the spheres move (pan and mesh False), or they hold still and the camera pans
     (pan True) or the sheet moves (mesh True: it slides by ``travel`` and turns by 10 ``travel`` degrees over the
@@ -86,6 +91,10 @@ def scene(
     for j in range(n_spheres):
         c = rng.uniform([-3, -3, -1], [3, 3, 0.5]).tolist()
         shapes.append({"type": "sphere", "center": c, "radius": float(rng.uniform(0.05, 0.2))})
+        if disks:  # the same centre and radius, tilted (the tilt about the disk's centre: its centre stays)
+            tilt = rng.uniform(-60, 60, 2)
+            shapes[-1] = {"type": "disk", "center": [0, 0, 0], "radius": shapes[-1]["radius"]}
+            shapes[-1]["transform"] = [{"rotate_x": float(tilt[0])}, {"rotate_y": float(tilt[1])}, {"translate": c}]
         v = rng.normal(size=3) * 0.6
         tracks.append(
             {
@@ -93,6 +102,9 @@ def scene(
                 "keys": [{"frame": 1, "value": {"translate": (-v).tolist()}}, {"frame": 3, "value": {"translate": v.tolist()}}],
             }
         )
+        if disks:  # the track replaces the transform: the tilt then the motion
+            for key in tracks[-1]["keys"]:
+                key["value"] = {"translate": (np.asarray(key["value"]["translate"]) + c).tolist(), "rotate": _tilt(tilt)}
         if ellipsoids:  # the same motion, stretched (the scale about the sphere's centre: its centre stays)
             for key in tracks[-1]["keys"]:
                 t = np.asarray(key["value"]["translate"]) + np.asarray(c) - np.asarray(c) * [1.6, 0.5, 0.5]
@@ -132,6 +144,22 @@ def scene(
     }
 
 
+def _tilt(degrees: np.ndarray) -> list[float]:
+    """The quaternion (x, y, z, w) of rotate_x(degrees[0]) then rotate_y(degrees[1])."""
+    hx, hy = np.radians(degrees[0]) / 2, np.radians(degrees[1]) / 2
+    qx = np.array([np.sin(hx), 0, 0, np.cos(hx)])
+    qy = np.array([0, np.sin(hy), 0, np.cos(hy)])
+    # qy * qx (apply qx first)
+    x1, y1, z1, w1 = qy
+    x2, y2, z2, w2 = qx
+    return [
+        float(w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2),
+        float(w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2),
+        float(w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2),
+        float(w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2),
+    ]
+
+
 def cpu() -> float:
     r = resource.getrusage(resource.RUSAGE_SELF)
     return r.ru_utime + r.ru_stime
@@ -146,11 +174,12 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--travel", type=float, default=0.2, help="how far the sheet slides over the shutter (mesh cases)")
     ap.add_argument("--steps", default="", help="comma-separated K for the moving sheet (camera.shutter.steps), e.g. 2,4,8,16")
-    ap.add_argument("--cases", default="still,blur,pan,mstill,mesh", help="which cases to render (comma-separated; also: turn, ellipsoids)")
+    also = "also: turn, ellipsoids, disks"
+    ap.add_argument("--cases", default="still,blur,pan,mstill,mesh", help=f"which cases to render (comma-separated; {also})")
     a = ap.parse_args()
     wanted = set(a.cases.split(","))
-    cases: list[tuple[str, tuple[float, float], bool, bool, int | None, float, bool]] = [
-        (name, sh, pan, mesh, None, 0.0, False)
+    cases: list[tuple[str, tuple[float, float], bool, bool, int | None, float, str]] = [
+        (name, sh, pan, mesh, None, 0.0, "")
         for name, sh, pan, mesh in (
             ("still", (0.0, 0.0), False, False),
             ("blur", (-0.5, 0.5), False, False),
@@ -161,14 +190,17 @@ def main() -> None:
         if name in wanted and not (name == "mesh" and a.steps)
     ]
     if a.steps and "mesh" in wanted:
-        cases += [(f"mesh@{k}", (-0.5, 0.5), False, True, int(k), 0.0, False) for k in a.steps.split(",")]
+        cases += [(f"mesh@{k}", (-0.5, 0.5), False, True, int(k), 0.0, "") for k in a.steps.split(",")]
     if "turn" in wanted:
-        cases += [("turn", (-0.5, 0.5), False, False, None, 60.0, False), ("turn@2", (-0.5, 0.5), False, False, 2, 60.0, False)]
+        cases += [("turn", (-0.5, 0.5), False, False, None, 60.0, ""), ("turn@2", (-0.5, 0.5), False, False, 2, 60.0, "")]
     if "ellipsoids" in wanted:
-        cases += [("estill", (0.0, 0.0), False, False, None, 0.0, True), ("eblur", (-0.5, 0.5), False, False, None, 0.0, True)]
+        cases += [("estill", (0.0, 0.0), False, False, None, 0.0, "e"), ("eblur", (-0.5, 0.5), False, False, None, 0.0, "e")]
+    if "disks" in wanted:
+        cases += [("dstill", (0.0, 0.0), False, False, None, 0.0, "d"), ("dblur", (-0.5, 0.5), False, False, None, 0.0, "d")]
     stills = {}
-    for name, sh, pan, mesh, k, turn, ell in cases:
-        stills[name] = scene_at(validate_scene(scene(a.triangles, a.spheres, a.spp, a.size, sh, pan, mesh, a.travel, k, turn, ell)), 2)
+    for name, sh, pan, mesh, k, turn, kind in cases:
+        d = scene(a.triangles, a.spheres, a.spp, a.size, sh, pan, mesh, a.travel, k, turn, kind == "e", kind == "d")
+        stills[name] = scene_at(validate_scene(d), 2)
     samples = a.size * a.size * a.spp
     print(f"{a.triangles} static triangles (about), {a.spheres} spheres, {a.size}x{a.size} at {a.spp} spp")
     print(
@@ -194,6 +226,8 @@ def main() -> None:
             ("turn", "still"),
             ("eblur", "blur"),
             ("eblur", "estill"),
+            ("dblur", "dstill"),
+            ("dblur", "blur"),
         )
         ratios = [(f"{x}/{y}", x, y) for x, y in pairs]
         ratios += [(f"{n}/mstill", n, "mstill") for n in seconds if n.startswith("mesh@")]

@@ -196,7 +196,8 @@ def test_a_disk_moving_while_the_shutter_is_open_is_accepted_an_emitting_one_ref
     d["shapes"][0]["emission"] = [1.0, 1.0, 1.0]
     with pytest.raises(SceneError) as e:
         validate_scene(d)
-    assert any("shapes[0].transform: at frame 1 an emitting disk moves while the shutter is open" in m for m in e.value.messages), e.value.messages
+    want = "shapes[0].transform: at frame 1 an emitting disk moves while the shutter is open"
+    assert any(want in m for m in e.value.messages), e.value.messages
     d["camera"].pop("shutter")  # a still frame of the same animation: an emitter may move from frame to frame
     validate_scene(d)
 

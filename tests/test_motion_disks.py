@@ -119,7 +119,8 @@ def test_segment_boxes_hold_the_disk_between_their_steps():
         ends = [(m[i, :, 0], np.sqrt(m[i, :, 1] ** 2 + m[i, :, 2] ** 2)) for i in (j, j + 1)]
         want_lo = np.minimum(*(c - h for c, h in ends))
         want_hi = np.maximum(*(c + h for c, h in ends))
-        assert np.all(seg_lo <= want_lo) and np.all(seg_lo >= want_lo - 1e-4) and np.all(seg_hi >= want_hi) and np.all(seg_hi <= want_hi + 1e-4)
+        assert np.all(seg_lo <= want_lo) and np.all(seg_lo >= want_lo - 1e-4)
+        assert np.all(seg_hi >= want_hi) and np.all(seg_hi <= want_hi + 1e-4)
 
 
 @pytest.mark.parametrize("mirror", [False, True])
