@@ -87,7 +87,7 @@ def scene(
     shutter)."""
     rng = np.random.default_rng(3)
     shapes = [sheet(n_triangles)]
-    tracks = []
+    tracks: list[dict] = []
     for j in range(n_spheres):
         c = rng.uniform([-3, -3, -1], [3, 3, 0.5]).tolist()
         shapes.append({"type": "sphere", "center": c, "radius": float(rng.uniform(0.05, 0.2))})

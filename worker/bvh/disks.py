@@ -85,13 +85,9 @@ class Disks:
         of the moving ones, the union of its exact boxes at its two steps; widened by a relative 1e-6 and rounded
         outward."""
         still = ~self._moving()
-        los, his = [], []
-        lo, hi = exact_boxes(np.asarray(self.centre)[still], np.asarray(self.a)[still], np.asarray(self.b)[still])
-        los.append(lo), his.append(hi)
-        for j in range(self._segments()):
-            lo, hi = self.segment_boxes(j)
-            los.append(lo), his.append(hi)
-        return _outward(np.concatenate(los), np.concatenate(his))
+        boxes = [exact_boxes(np.asarray(self.centre)[still], np.asarray(self.a)[still], np.asarray(self.b)[still])]
+        boxes += [self.segment_boxes(j) for j in range(self._segments())]
+        return _outward(np.concatenate([lo for lo, _ in boxes]), np.concatenate([hi for _, hi in boxes]))
 
     def _segments(self) -> int:
         return len(self.times) - 1 if self.times is not None and self._moving().any() else 0
