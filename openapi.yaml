@@ -4364,7 +4364,7 @@ components:
           - type: 'null'
           default: null
           description: motion blur's shutter interval, in frames relative to each frame (docs/animation.md); while it is open
-            the camera, moving spheres, ellipsoids and triangle shapes blur (path integrator); moving emitters and disks are
+            the camera, moving spheres, ellipsoids, disks and triangle shapes blur (path integrator); moving emitters are
             refused
       required:
       - eye
