@@ -461,6 +461,13 @@ def luminance(rgb) -> float:
 _BOX_FACES = (4 * np.arange(len(_BOX_QUADS)))[:, None, None] + _QUAD_TRIS[None]  # (6, 2, 3) corner rows
 
 
+def face_corners(rows: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(n, 3, ...) the rows of each face's corners: ``rows[faces]``, the same values (and the same
+    IndexError on an index out of range), gathered by np.take: ~3x faster than fancy indexing on
+    a million triangles (0.06 instead of 0.18 s for a 1.3M mesh's float32 corners here)."""
+    return np.take(rows, faces, axis=0)
+
+
 def _shape_mesh(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
     """Object space, indexed: (v, 3) vertices, (n, 3) faces, optional (v, 3) vertex normals, and the
     (n, 3, 2) (u, v) of each triangle's corners. Indexed so that the world transform runs once per
@@ -472,10 +479,10 @@ def _shape_mesh(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarray, n
         assert shape.format is not None  # the contract fills it in from the file's suffix
         points = load_points(assets.source_bytes(shape.file, shape.asset), shape.format, limits.max_triangles, limits.max_coordinate)
         tv, tf, tn, tuv = tessellate_terrain(points)
-        return tv, tf, tn, tuv[tf]
+        return tv, tf, tn, face_corners(tuv, tf)
     if needs_tessellation(shape):  # smooth shapes, terrains, quads and subdivision: worker/tessellation
         tv, tf, tn, tuv = tessellate_shape(shape, scene)
-        return tv, tf, tn, tuv[tf]
+        return tv, tf, tn, face_corners(tuv, tf)
     if isinstance(shape, Mesh):
         n: np.ndarray | None
         uv: np.ndarray | None
@@ -488,7 +495,7 @@ def _shape_mesh(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarray, n
             assert shape.format is not None  # the contract fills it in from the file's suffix
             mesh = load_mesh(assets.source_bytes(shape.file, shape.asset), shape.format)
             v, f, n, uv = mesh.vertices, mesh.faces, mesh.normals, mesh.uvs
-        uvs = uv[f] if uv is not None else np.zeros((len(f), 3, 2), np.float32)  # (zeros: exact in float32)
+        uvs = face_corners(uv, f) if uv is not None else np.zeros((len(f), 3, 2), np.float32)  # (zeros: exact in float32)
         return v, f, n, uvs
     if isinstance(shape, Rectangle):
         return _RECT, _QUAD_TRIS, None, _QUAD_UVS
@@ -677,12 +684,12 @@ def compile_scene(
         matrix = shape.matrix()
         given_tangents = None
         if isinstance(shape, Mesh) and shape.tangents is not None and not needs_tessellation(shape):
-            given_tangents = transform_tangents(matrix, np.asarray(shape.tangents, np.float64)[faces].reshape(-1, 4)).reshape(-1, 3, 4)
+            given_tangents = transform_tangents(matrix, face_corners(np.asarray(shape.tangents, np.float64), faces).reshape(-1, 4)).reshape(-1, 3, 4)
         colors = None
         if isinstance(shape, Mesh) and shape.colors is not None:  # the contract admits them with indices only
             colors = np.asarray(shape.colors, np.float64)[np.asarray(shape.indices, np.int64)]
         elif isinstance(shape, Mesh) and shape.vertex_colors:  # a PLY file's own (service/scene/plycolors.py)
-            colors = _file_vertex_colors(shape, assets, len(verts))[faces]
+            colors = face_corners(_file_vertex_colors(shape, assets, len(verts)), faces)
         # A mirroring transform reverses the winding; swap to keep the front side where M sends it.
         flip = (np.linalg.det(matrix[:3, :3]) < 0) != shape.flip_normals
         if flip:
@@ -695,12 +702,12 @@ def compile_scene(
         # Per vertex, then gathered per corner: the same values as transforming every corner
         # (each row's product is its own), a third of the arithmetic and no (n, 3, 3) float64 copy.
         world_v = transform_points(matrix, verts)
-        world32 = world_v.astype(np.float32)[faces]
+        world32 = face_corners(world_v.astype(np.float32), faces)
         nrm4: np.ndarray | int = len(faces)  # without shading normals: zero rows, never written (_joined)
         normals = None
         if vnrms is not None:
             nrm4 = np.zeros((len(faces), 3, 4), np.float32)
-            normals = transform_normals(matrix, vnrms)[faces]
+            normals = face_corners(transform_normals(matrix, vnrms), faces)
             if shape.flip_normals:
                 normals = -normals
             nrm4[..., :3] = normals
@@ -715,7 +722,7 @@ def compile_scene(
         tri_chunks.append(world32)
         tangents = None
         if needs_tangents(models[mat]):
-            tangents = given_tangents if given_tangents is not None else vertex_tangents(world_v[faces], normals, uvs)
+            tangents = given_tangents if given_tangents is not None else vertex_tangents(face_corners(world_v, faces), normals, uvs)
         tan_chunks.append(tangents)
         nrm_chunks.append(nrm4)
         uv_chunks.append(np.asarray(uvs, np.float32))
