@@ -684,7 +684,8 @@ def compile_scene(
         matrix = shape.matrix()
         given_tangents = None
         if isinstance(shape, Mesh) and shape.tangents is not None and not needs_tessellation(shape):
-            given_tangents = transform_tangents(matrix, face_corners(np.asarray(shape.tangents, np.float64), faces).reshape(-1, 4)).reshape(-1, 3, 4)
+            vertex_tangents_in = np.asarray(shape.tangents, np.float64)  # (an inline mesh's: JSON lists)
+            given_tangents = transform_tangents(matrix, face_corners(vertex_tangents_in, faces).reshape(-1, 4)).reshape(-1, 3, 4)
         colors = None
         if isinstance(shape, Mesh) and shape.colors is not None:  # the contract admits them with indices only
             colors = np.asarray(shape.colors, np.float64)[np.asarray(shape.indices, np.int64)]
