@@ -789,7 +789,11 @@ def up(
 # -- render -----------------------------------------------------------------------------
 def _render_in_process(settings: Settings, scene_path: Path, scene, output: Path, preview: Path | None, allow_outside: bool) -> None:
     """``scene``: the validated Scene, its named files checked (`_render`)."""
-    from worker.assets import AssetSource
+    from worker.assets import AssetSource, mesh_files
+
+    # the mesh files load on a thread of their own while the worker's modules import and the device opens
+    assets = AssetSource(base_dir=scene_path.parent, confine=not allow_outside)
+    assets.prefetch_meshes(mesh_files(scene))
     from worker.bvh_sharing import DirectoryBvhShare
     from worker.render import render_frame
 
@@ -803,7 +807,6 @@ def _render_in_process(settings: Settings, scene_path: Path, scene, output: Path
         TextColumn("[bold]rendering"), BarColumn(), MofNCompleteColumn(), TextColumn("tiles"), TimeElapsedColumn(), console=console
     ) as bar:
         task = bar.add_task("render", total=total)
-        assets = AssetSource(base_dir=scene_path.parent, confine=not allow_outside)
         # Rendering the same geometry again (a new camera, more samples) reuses its BVH (docs/prepared-scenes.md).
         share = DirectoryBvhShare(settings.prepared_cache_dir, settings.prepared_cache_bytes) if settings.share_prepared else None
         image, seconds = render_frame(scene, assets, progress=lambda done, n: bar.update(task, completed=done, total=n), bvh_share=share)

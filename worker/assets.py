@@ -9,13 +9,27 @@ With ``confine`` (what ``clfarm render --in-process`` uses unless
 ``--allow-outside-files``), a named file must resolve (``..``, absolute paths,
 symlinks) inside ``base_dir``: the CLI checks every field before rendering, and
 this refuses a file swapped for a symlink in between.
+
+`AssetSource.prefetch_meshes` starts loading a scene's mesh files on a thread
+of their own (``clfarm render --in-process``: while the worker's modules import
+and the device opens, before compile_scene asks for them); `AssetSource.mesh`
+hands compile_scene each one, loaded there or here, with the same values and
+the same errors.
 """
 
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterable
+from concurrent.futures import Future
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from service.scene.meshfile import MeshData
+
+MeshKey = tuple[str | None, str | None, str]  # a mesh shape's (file, asset, format)
 
 
 class AssetError(RuntimeError):
@@ -30,6 +44,7 @@ class AssetSource:
         self.base_dir = Path(base_dir) if base_dir is not None else None
         self._fetch = fetch
         self.confine = confine
+        self._meshes: dict[MeshKey, Future] = {}  # prefetch_meshes' loads, each taken once by `mesh`
 
     def file_bytes(self, name: str) -> bytes:
         path = Path(name)
@@ -62,3 +77,52 @@ class AssetSource:
         if asset is None:
             raise AssetError("names neither a file nor an asset")
         return self.asset_bytes(asset)
+
+    def mesh(self, file: str | None, asset: str | None, fmt: str) -> MeshData:
+        """A mesh shape's file loaded (service/scene/meshfile.py ``load_mesh``): the one
+        `prefetch_meshes` loaded, waited for (its error raised here, as loading it here would
+        raise it), else loaded now. A prefetched mesh is handed out once: a second shape naming
+        the same file loads it again, and nothing keeps it once compile_scene lets it go."""
+        from service.scene.meshfile import load_mesh
+
+        pending = self._meshes.pop((file, asset, fmt), None)
+        if pending is not None:
+            return pending.result()
+        return load_mesh(self.source_bytes(file, asset), fmt)
+
+    def prefetch_meshes(self, keys: Iterable[MeshKey]) -> None:
+        """Start loading these (file, asset, format) meshes, one after another, on a daemon
+        thread (reading and numpy's parsing let the GIL go, the OBJ scanner too): `mesh` then
+        takes each. For a process that renders one scene at once (``render --in-process``)."""
+        todo = [k for k in dict.fromkeys(keys) if k not in self._meshes]
+        if not todo:
+            return
+        futures = {k: Future() for k in todo}
+        self._meshes.update(futures)
+
+        def load_all() -> None:
+            from service.scene.meshfile import load_mesh
+
+            for (file, asset, fmt), future in futures.items():
+                if not future.set_running_or_notify_cancel():
+                    continue
+                try:
+                    future.set_result(load_mesh(self.source_bytes(file, asset), fmt))
+                except BaseException as e:  # handed to `mesh`'s caller, raised there
+                    future.set_exception(e)
+
+        threading.Thread(target=load_all, daemon=True, name="clfarm-mesh-prefetch").start()
+
+
+def mesh_files(scene) -> list[MeshKey]:
+    """The (file, asset, format) of each mesh file compile_scene loads as it is (a Mesh with a
+    file, not tessellated): what ``render --in-process`` prefetches (`AssetSource.prefetch_meshes`)."""
+    from service.scene.shapes import Mesh
+
+    from .tessellation import needs_tessellation
+
+    return [
+        (shape.file, shape.asset, shape.format)
+        for shape in scene.shapes
+        if isinstance(shape, Mesh) and shape.vertices is None and shape.format is not None and not needs_tessellation(shape)
+    ]

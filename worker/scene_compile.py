@@ -41,7 +41,6 @@ from service.scene.materials import (
     ThinDielectric,
     TwoSided,
 )
-from service.scene.meshfile import load_mesh
 from service.scene.shapes import Box, Disk, Mesh, Quad, Rectangle, Sphere, Terrain
 from service.scene.terrainfile import load_points
 from service.scene.transforms import transform_normals, transform_points
@@ -493,7 +492,7 @@ def _shape_mesh(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarray, n
             uv = np.asarray(shape.uvs, np.float64) if shape.uvs is not None else None
         else:
             assert shape.format is not None  # the contract fills it in from the file's suffix
-            mesh = load_mesh(assets.source_bytes(shape.file, shape.asset), shape.format)
+            mesh = assets.mesh(shape.file, shape.asset, shape.format)  # (prefetched by render --in-process)
             v, f, n, uv = mesh.vertices, mesh.faces, mesh.normals, mesh.uvs
         uvs = face_corners(uv, f) if uv is not None else np.zeros((len(f), 3, 2), np.float32)  # (zeros: exact in float32)
         return v, f, n, uvs

@@ -1,0 +1,70 @@
+"""`render --in-process` loads a scene's mesh files on a thread from the start (worker/assets.py
+AssetSource.prefetch_meshes): compile_scene then gets the same arrays, and a bad file the same
+error, as loading it itself."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from service.scene import validate_scene
+from service.scene.meshfile import MeshFileError, load_mesh
+from tests.scenes import scene
+from worker.assets import AssetError, AssetSource, mesh_files
+from worker.scene_compile import compile_scene
+
+
+def _obj(path, n=40, seed=5):
+    rng = np.random.default_rng(seed)
+    v = rng.uniform(-1, 1, (n, 3))
+    f = rng.integers(1, n + 1, (2 * n, 3))
+    path.write_text("".join(f"v {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in v) + "".join(f"f {a} {b} {c}\n" for a, b, c in f))
+    return path
+
+
+def test_a_prefetched_mesh_is_the_loaded_one_and_handed_out_once(tmp_path):
+    _obj(tmp_path / "a.obj")
+    want = load_mesh((tmp_path / "a.obj").read_bytes(), "obj")
+    assets = AssetSource(base_dir=tmp_path)
+    assets.prefetch_meshes([("a.obj", None, "obj")])
+    assert ("a.obj", None, "obj") in assets._meshes
+    got = assets.mesh("a.obj", None, "obj")
+    assert not assets._meshes  # taken: nothing keeps it
+    again = assets.mesh("a.obj", None, "obj")  # loaded here this time
+    for m in (got, again):
+        assert m.vertices.tobytes() == want.vertices.tobytes() and m.faces.tobytes() == want.faces.tobytes()
+
+
+@pytest.mark.parametrize("name, content, error", [("bad.obj", "v 0 0 0\nf 1 2 9\n", MeshFileError), ("missing.obj", None, AssetError)])
+def test_a_prefetched_bad_file_raises_what_loading_it_raises(tmp_path, name, content, error):
+    if content is not None:
+        (tmp_path / name).write_text(content)
+    direct = AssetSource(base_dir=tmp_path)
+    with pytest.raises(error) as want:
+        direct.mesh(name, None, "obj")
+    assets = AssetSource(base_dir=tmp_path)
+    assets.prefetch_meshes([(name, None, "obj")])
+    with pytest.raises(error) as got:
+        assets.mesh(name, None, "obj")
+    assert str(got.value) == str(want.value)
+
+
+def test_compile_scene_with_prefetched_meshes_gives_the_same_arrays(tmp_path):
+    _obj(tmp_path / "a.obj", seed=1)
+    _obj(tmp_path / "b.obj", n=30, seed=2)
+    shapes = [
+        {"type": "mesh", "file": "a.obj", "transform": [{"rotate_y": 30}]},
+        {"type": "mesh", "file": "b.obj", "transform": [{"translate": [0, 1, 0]}]},
+        {"type": "mesh", "file": "a.obj", "flip_normals": True},  # the same file twice: the second loads it itself
+        {"type": "mesh", "vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0]], "indices": [[0, 1, 2]]},
+    ]
+    sc = validate_scene(scene(shapes, lights=[{"type": "point", "position": [0, 3, 0], "intensity": 1.0}]))
+    keys = mesh_files(sc)
+    assert keys == [("a.obj", None, "obj"), ("b.obj", None, "obj"), ("a.obj", None, "obj")]  # not the inline mesh
+    want = compile_scene(sc, AssetSource(base_dir=tmp_path))
+    assets = AssetSource(base_dir=tmp_path)
+    assets.prefetch_meshes(keys)
+    got = compile_scene(sc, assets)
+    assert not assets._meshes
+    for name in ("triangles", "tri_normals", "tri_uvs", "tri_info", "tri_ng", "lights"):
+        assert getattr(got, name).tobytes() == getattr(want, name).tobytes(), name
