@@ -44,7 +44,7 @@ class AssetSource:
         self.base_dir = Path(base_dir) if base_dir is not None else None
         self._fetch = fetch
         self.confine = confine
-        self._meshes: dict[MeshKey, Future] = {}  # prefetch_meshes' loads, each taken once by `mesh`
+        self._meshes: dict[MeshKey, Future[MeshData]] = {}  # prefetch_meshes' loads, each taken once by `mesh`
 
     def file_bytes(self, name: str) -> bytes:
         path = Path(name)
@@ -97,7 +97,7 @@ class AssetSource:
         todo = [k for k in dict.fromkeys(keys) if k not in self._meshes]
         if not todo:
             return
-        futures = {k: Future() for k in todo}
+        futures: dict[MeshKey, Future[MeshData]] = {k: Future() for k in todo}
         self._meshes.update(futures)
 
         def load_all() -> None:
