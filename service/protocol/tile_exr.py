@@ -21,6 +21,7 @@ through both readers.
 
 from __future__ import annotations
 
+import functools
 import struct
 from dataclasses import dataclass
 
@@ -113,26 +114,31 @@ def _cstring(data: bytes, at: int) -> tuple[str, int] | None:
 
 def _header(data: bytes) -> tuple[dict[str, tuple[str, bytes]], int] | None:
     """The header's attributes {name: (type, value)} and where the offset table starts; None if malformed."""
+    # Written for speed (it runs for every uploaded tile): a name and a type are found with
+    # two finds, decoded once each; the checks are those of reading them one string at a time.
     attrs: dict[str, tuple[str, bytes]] = {}
-    at = 8
-    while True:
-        if at >= len(data):
-            return None
+    at, n, find = 8, len(data), data.find
+    while at < n:
         if data[at] == 0:
             return attrs, at + 1
-        name = _cstring(data, at)
-        if name is None:
+        name_end = find(b"\0", at, at + _MAX_NAME)
+        kind_end = -1 if name_end < 0 else find(b"\0", name_end + 1, name_end + 1 + _MAX_NAME)
+        if kind_end < 0 or kind_end + 5 > n:
             return None
-        kind = _cstring(data, name[1])
-        if kind is None or kind[1] + 4 > len(data):
+        size = int.from_bytes(data[kind_end + 1 : kind_end + 5], "little", signed=True)
+        value_at, end = kind_end + 5, kind_end + 5 + size
+        try:
+            name, kind = data[at:name_end].decode(), data[name_end + 1 : kind_end].decode()
+        except UnicodeDecodeError:
             return None
-        (size,) = struct.unpack_from("<i", data, kind[1])
-        at = kind[1] + 4 + size
-        if size < 0 or at > len(data) or name[0] in attrs:
+        if size < 0 or end > n or name in attrs:
             return None
-        attrs[name[0]] = (kind[0], data[kind[1] + 4 : at])
+        attrs[name] = (kind, data[value_at:end])
+        at = end
+    return None
 
 
+@functools.lru_cache(maxsize=64)  # every tile of a job has the same channel list
 def _channels(chlist: bytes) -> tuple[str, ...] | None:
     """The names of a chlist of float32 channels sampled 1:1; None for anything else."""
     names: list[str] = []

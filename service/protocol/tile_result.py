@@ -127,6 +127,14 @@ class TileResult:
         return cls._from_exr_tile(fast) if fast is not None else bytes_to_file(data, cls._read_exr_oiio, ".exr")
 
     @classmethod
+    def from_own_exr_bytes(cls, data: bytes) -> TileResult | None:
+        """The checked tile result of EXR bytes in exactly `to_exr_bytes`' layout (ValueError as
+        `read_exr`), or None for any other EXR: those need a file (OpenImageIO), `read_exr`.
+        The API's upload path: a tile vetted in memory is then written once, with no file to read back."""
+        fast = read_exr_bytes(data)
+        return None if fast is None else cls._from_exr_tile(fast)
+
+    @classmethod
     def _from_exr_tile(cls, exr: ExrTile) -> TileResult:
         h, w, _ = exr.pixels.shape
         return cls._from_pixels(list(exr.channels), exr.pixels, exr.x, exr.y, w, h, exr.attributes.get, None)
@@ -193,16 +201,19 @@ class TileResult:
             sample_range=_sample_range(attribute),
             light=light,
         )
-        result.check()
+        result.check(finite_checked=True)  # every array is a part of px, checked above
         return result
 
-    def check(self) -> None:
-        """ValueError naming the field unless every value is finite and the counts and seconds are >= 0."""
+    def check(self, finite_checked: bool = False) -> None:
+        """ValueError naming the field unless every value is finite and the counts and seconds are >= 0
+        (``finite_checked``: the caller has checked the arrays' values are finite; a second pass
+        over them was a tenth of an upload's vetting)."""
         if not math.isfinite(self.seconds) or self.seconds < 0:
             raise ValueError(f"clfarm:seconds: must be a finite number >= 0, not {self.seconds!r}")
         if self.samples < 0:
             raise ValueError(f"clfarm:samples: must be >= 0, not {self.samples}")
-        for name, arr in (("Σ f·L (R G B A)", self.sum_wl), ("W", self.sum_w), ("AOVs", self.aov_sum), ("count", self.aov_count)):
+        arrays = (("Σ f·L (R G B A)", self.sum_wl), ("W", self.sum_w), ("AOVs", self.aov_sum), ("count", self.aov_count))
+        for name, arr in () if finite_checked else arrays:
             if not np.isfinite(arr).all():
                 raise ValueError(f"{name}: non-finite values (NaN or infinity)")
         if (self.aov_count < 0).any():

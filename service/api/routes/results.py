@@ -239,11 +239,13 @@ def _check_and_store(farm: Farm, job_id: str, tile: int, fence: str, worker: str
         raise ApiError(410, f"job {job_id} was deleted")
     expected = grid[tile % len(grid)]  # a sequence's task n is tile n % frame_tiles of its frame
 
-    def vet(path) -> TileResult:
+    def read(path) -> TileResult:
         try:
-            result = TileResult.read_exr(path, data)
+            return TileResult.read_exr(path, data)
         except (ValueError, OSError) as e:
             raise ApiError(422, f"body: not a tile result EXR: {e}") from None
+
+    def vet(result: TileResult) -> TileResult:
         if result.tile != expected or result.region != splat_region(expected, scene.film):
             raise ApiError(422, f"body: the EXR holds tile {result.tile}, not tile {tile} ({expected})")
         wrong_samples = refine.samples_mismatch(samples, result)
@@ -258,10 +260,19 @@ def _check_and_store(farm: Farm, job_id: str, tile: int, fence: str, worker: str
                 raise ApiError(422, f"body: {e}") from None
         return result
 
-    # Stored (written once, read back from there to vet it, renamed into place only if it
-    # passes) before the fence is re-checked atomically: a stale writer can only replace
-    # the file with identical bytes (the RNG is keyed by pixel and sample).
-    return farm.storage.put_tile_checked(job_id, tile, data, vet)
+    # Stored (only if it passes) before the fence is re-checked atomically: a stale writer can
+    # only replace the file with identical bytes (the RNG is keyed by pixel and sample). A tile
+    # in the workers' own layout is read and vetted in memory, then written once; any other EXR
+    # is written to the temporary file OpenImageIO reads and renamed into place if it passes.
+    try:
+        own = TileResult.from_own_exr_bytes(data)
+    except ValueError as e:
+        raise ApiError(422, f"body: not a tile result EXR: {e}") from None
+    if own is None:
+        return farm.storage.put_tile_checked(job_id, tile, data, lambda path: vet(read(path)))
+    vet(own)
+    farm.storage.put_tile(job_id, tile, data)
+    return own
 
 
 def _completed(farm: Farm, job_id: str, tile: int, fence: str, result: TileResult, status: str, done: int, total: int) -> UploadOutcome:
