@@ -89,11 +89,17 @@ def write_atomic(target: str | os.PathLike, data: bytes, durable: bool = True) -
     private_dir(target.parent)
     tmp = _tmp_name(target)
     try:
-        with open_private(tmp) as f:
-            f.write(data)
+        # Plain descriptor calls, no file object: this runs for every uploaded tile.
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, FILE_MODE)
+        try:
+            os.fchmod(fd, FILE_MODE)
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view) :]
             if durable:
-                f.flush()
-                os.fsync(f.fileno())
+                os.fsync(fd)
+        finally:
+            os.close(fd)
         os.replace(tmp, target)
     except BaseException:
         tmp.unlink(missing_ok=True)
