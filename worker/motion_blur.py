@@ -40,7 +40,7 @@ from service.scene import Scene, SceneError
 from service.scene.camera import Camera
 from service.scene.shapes import Disk, Sphere
 from service.scene.shutter_keys import AUTO_MAX_STEPS, CHORD_TOLERANCE, PROBE_INTERVALS, camera_inputs, camera_keys, shutter_times
-from service.scene.timeline import motion_problem, scene_at_time, shutter_open, targets_of, track_values
+from service.scene.timeline import motion_problem, scene_at_time, shutter_open, targets_of, tracks_matrices
 from service.settings import get_settings
 
 from .bvh.disks import Disks
@@ -72,15 +72,18 @@ Ends = ShutterSteps | None
 def _matrices_at(scene: Scene, moving: list[int], u: np.ndarray) -> dict[int, np.ndarray]:
     """{shape index: (len(u), 4, 4) its matrix at the fractions ``u`` of the shutter} of the ``moving`` shapes. Only a
     shape's transform moves it (`ShapeBase.matrix`: the composition of its transform), so its transform track's
-    values are its matrices (one matrix step each), without evaluating the rest of the scene."""
+    values are its matrices (one matrix step each), without evaluating (or validating) the rest of the scene: each
+    track once, vectorised over the times (`timeline.tracks_matrices`)."""
     assert scene.animation is not None
     targets, _ = targets_of(scene)
     ts = shutter_times(scene, u)
-    out: dict[int, np.ndarray] = {}
-    for track, target in zip(scene.animation.tracks, targets, strict=True):
-        if target.field == "transform" and len(target.owner) == 2 and target.owner[0] == "shapes" and target.owner[1] in moving:
-            out[target.owner[1]] = np.array([v[0]["matrix"] for v in track_values(track, ts)], np.float64)
-    return out
+    wanted = set(moving)
+    chosen = [
+        (target.owner[1], track)
+        for track, target in zip(scene.animation.tracks, targets, strict=True)
+        if target.field == "transform" and len(target.owner) == 2 and target.owner[0] == "shapes" and target.owner[1] in wanted
+    ]
+    return dict(zip([i for i, _ in chosen], tracks_matrices([t for _, t in chosen], ts), strict=True))
 
 
 def shutter_steps(scene: Scene, triangles: np.ndarray | None = None, shape_of_triangle: np.ndarray | None = None) -> Ends:
@@ -98,11 +101,15 @@ def shutter_steps(scene: Scene, triangles: np.ndarray | None = None, shape_of_tr
     ]
     # a shape back where it was at the close (a swing, a full turn) moves in between: its transform track's values
     # over the shutter say so (what the contract refuses to move, an emitter or an ellipsoid, it checks at the ends)
-    animated = [i for i in range(len(scene.shapes)) if i not in moving and motion_problem(scene.shapes[i], scene.shapes[i]) is None]
-    for i, m in _matrices_at(scene, animated, np.linspace(0.0, 1.0, PROBE_INTERVALS + 1)).items():
-        if not np.all(m == m[0]):
+    # the probes (every transform track once, at the PROBE_INTERVALS + 1 times) serve both this and `auto_steps`
+    moved = set(moving)
+    animated = [i for i in range(len(scene.shapes)) if i not in moved and motion_problem(scene.shapes[i], scene.shapes[i]) is None]
+    probes = _matrices_at(scene, moving + animated, np.linspace(0.0, 1.0, PROBE_INTERVALS + 1))
+    for i in animated:
+        m = probes.get(i)
+        if m is not None and not np.all(m == m[0]):
             moving.append(i)
-    k = shutter.steps or auto_steps(scene, moving, triangles, shape_of_triangle)
+    k = shutter.steps or auto_steps(scene, moving, triangles, shape_of_triangle, probes)
     u = np.linspace(0.0, 1.0, k)
     matrices = _matrices_at(scene, moving, u)
     for i in moving:  # the ends exactly as the scene gives them (a track's value and the validated shape agree)
@@ -146,16 +153,22 @@ def _object_corners(scene: Scene, i: int, triangles: np.ndarray | None, owner: n
     return _affine(np.linalg.inv(shape.matrix()), world), float(np.linalg.norm(hi - lo))
 
 
-def auto_steps(scene: Scene, moving: list[int], triangles: np.ndarray | None = None, owner: np.ndarray | None = None) -> int:
+def auto_steps(
+    scene: Scene,
+    moving: list[int],
+    triangles: np.ndarray | None = None,
+    owner: np.ndarray | None = None,
+    probes: dict[int, np.ndarray] | None = None,
+) -> int:
     """The fewest time steps K (2..AUTO_MAX_STEPS) for which the chords between them stay within CHORD_TOLERANCE of
     each moving shape's size from its path. The chord of a path p(u) over a segment of length h is off by at most
     h² max|p''| / 8, and the farthest point of a shape from its chord is a corner of its box (the error is affine in
     the point), so K - 1 = ceil(sqrt(max|p''| / (8 tol size))) with p'' the second differences of the box's corners
-    sampled at PROBE_INTERVALS + 1 times: 2 for a translation or a linear scale, ~11 θ + 1 for a turn of θ radians."""
+    sampled at PROBE_INTERVALS + 1 times: 2 for a translation or a linear scale, ~11 θ + 1 for a turn of θ radians.
+    ``probes``: {shape index: (PROBE_INTERVALS + 1, 4, 4)} its matrices at those times, if already evaluated."""
     if not moving:
         return 2
-    u = np.linspace(0.0, 1.0, PROBE_INTERVALS + 1)
-    matrices = _matrices_at(scene, moving, u)
+    matrices = probes if probes is not None else _matrices_at(scene, moving, np.linspace(0.0, 1.0, PROBE_INTERVALS + 1))
     need = 1
     for i in moving:
         box = _object_corners(scene, i, triangles, owner)

@@ -295,3 +295,46 @@ def affine_matrix(translate, quaternion, stretch) -> np.ndarray:
     out[:3, :3] = quaternion_matrix(quaternion) @ np.asarray(stretch, dtype=np.float64)
     out[:3, 3] = translate
     return out
+
+
+# -- many times at once (the shutter's probes: worker/motion_blur.py) ---------------------------------
+def slerp_rows(times, quaternions, ts, hold: bool = False) -> np.ndarray:
+    """`slerp_keys` vectorised over the times ``ts``: the same rotations (the same operations, to rounding), one row
+    each, without a Python call per time."""
+    x, q = _rows(times, quaternions)
+    ts = np.atleast_1d(np.asarray(ts, dtype=np.float64))
+    norms = np.sqrt((q * q).sum(1))
+    if not np.all(norms > 1e-12):
+        raise ValueError("a rotation quaternion must be non-zero")
+    q = q / norms[:, None]
+    if hold or len(x) == 1:
+        return q[np.clip(np.searchsorted(x, ts, side="right") - 1, 0, len(x) - 1)]
+    i, u = segments(x, ts)
+    return slerp_between(q[i], q[i + 1], u)
+
+
+def slerp_between(a: np.ndarray, b: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """`slerp` of unit quaternions a, b (..., n, 4) at the fractions u (n,), element by element."""
+    dot = (a * b).sum(-1)
+    b = np.where((dot < 0.0)[..., None], -b, b)
+    dot = np.abs(dot)
+    near = dot > 1.0 - 1e-12  # nearly the same rotation: the chord is the arc
+    theta = np.arccos(np.where(near, 0.0, dot))
+    s = np.where(near, 1.0, np.sin(theta))
+    arc = (np.sin((1.0 - u) * theta) / s)[..., None] * a + (np.sin(u * theta) / s)[..., None] * b
+    out = np.where(near[..., None], a + (b - a) * u[..., None], arc)
+    return out / np.sqrt((out * out).sum(-1))[..., None]
+
+
+def quaternion_matrices(q: np.ndarray) -> np.ndarray:
+    """`quaternion_matrix` of each row of ``q`` (..., 4): (..., 3, 3)."""
+    q = q / np.sqrt((q * q).sum(-1))[..., None]
+    x, y, z, w = (q[..., c] for c in range(4))
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )

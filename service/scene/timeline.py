@@ -43,7 +43,7 @@ from pydantic import BaseModel, TypeAdapter, ValidationError
 
 from .animation import Animation, Track, TransformKey
 from .errors import SceneError, format_validation_error
-from .interpolation import affine_matrix, interpolate, normalize_quaternion, polar_decomposition, slerp_keys
+from .interpolation import affine_matrix, interpolate, normalize_quaternion, polar_decomposition, quaternion_matrices, segments, slerp_between, slerp_keys, slerp_rows
 from .limits import DEFAULT_LIMITS, Limits
 
 if TYPE_CHECKING:
@@ -198,6 +198,64 @@ def track_values(track: Track, ts) -> list[Any]:
         m = affine_matrix(t3, q, s9.reshape(3, 3))
         out.append([{"matrix": tuple(tuple(float(c) for c in row) for row in m)}])
     return out
+
+
+def track_matrices(track: Track, ts) -> np.ndarray:
+    """A transform track's matrices at the times ``ts`` (frames), (len(ts), 4, 4) float64: `track_values`' matrices
+    (to rounding: the same operations, vectorised over the times), for the shutter's probes (worker/motion_blur.py),
+    which evaluate hundreds of tracks at 33 times per frame."""
+    ts = np.atleast_1d(np.asarray(ts, dtype=np.float64))
+    if track.interpolation == "hermite":
+        return np.array([v[0]["matrix"] for v in _hermite_transforms(track, track.times(), ts)], np.float64)
+    times = track.times()
+    parts = [_transform_parts(k.value) for k in track.keys]  # type: ignore[arg-type]
+    translate = interpolate(track.interpolation, times, [p[0] for p in parts], ts)
+    stretch = interpolate(track.interpolation, times, [p[2].ravel() for p in parts], ts).reshape(-1, 3, 3)
+    rotation = slerp_rows(times, [p[1] for p in parts], ts, hold=track.interpolation == "step")
+    out = np.zeros((len(ts), 4, 4))
+    out[:, :3, :3] = np.einsum("nij,njk->nik", quaternion_matrices(rotation), stretch)
+    out[:, :3, 3] = translate
+    out[:, 3, 3] = 1.0
+    return out
+
+
+def tracks_matrices(tracks: list[Track], ts) -> list[np.ndarray]:
+    """`track_matrices` of each of the transform ``tracks``; the linear and step tracks that share their key times
+    are evaluated together, one array operation for all of them (hundreds of moving shapes: one per track costs
+    ~1 ms of small-array calls each)."""
+    ts = np.atleast_1d(np.asarray(ts, dtype=np.float64))
+    out: list[np.ndarray | None] = [None] * len(tracks)
+    groups: dict[tuple, list[int]] = {}
+    for j, track in enumerate(tracks):
+        if track.interpolation in ("linear", "step") and len(track.keys) > 1:
+            groups.setdefault((track.interpolation, tuple(float(k.frame) for k in track.keys)), []).append(j)
+        else:
+            out[j] = track_matrices(track, ts)
+    for (mode, key_times), members in groups.items():
+        x = np.asarray(key_times, np.float64)
+        parts = [[_transform_parts(k.value) for k in tracks[j].keys] for j in members]  # type: ignore[arg-type]
+        translate = np.array([[p[0] for p in ps] for ps in parts], np.float64)  # (tracks, keys, 3)
+        stretch = np.array([[p[2].ravel() for p in ps] for ps in parts], np.float64)  # (tracks, keys, 9)
+        rotate = np.array([[p[1] for p in ps] for ps in parts], np.float64)  # (tracks, keys, 4)
+        rotate = rotate / np.sqrt((rotate * rotate).sum(-1))[..., None]
+        if mode == "step":
+            at = np.clip(np.searchsorted(x, ts, side="right") - 1, 0, len(x) - 1)
+            t3, s9, q = translate[:, at], stretch[:, at], rotate[:, at]
+        else:
+            i, u = segments(x, ts)
+            below, above = (u <= 0.0)[None, :, None], (u >= 1.0)[None, :, None]
+            t3, s9 = (
+                np.where(below, y[:, i], np.where(above, y[:, i + 1], y[:, i] + (y[:, i + 1] - y[:, i]) * u[None, :, None]))
+                for y in (translate, stretch)
+            )
+            q = slerp_between(rotate[:, i], rotate[:, i + 1], u)
+        m = np.zeros((len(members), len(ts), 4, 4))
+        m[..., :3, :3] = np.einsum("tnij,tnjk->tnik", quaternion_matrices(q), s9.reshape(len(members), len(ts), 3, 3))
+        m[..., :3, 3] = t3
+        m[..., 3, 3] = 1.0
+        for j, mj in zip(members, m, strict=True):
+            out[j] = mj
+    return [o for o in out if o is not None]
 
 
 def _hermite_parts(track: Track, part: str, default: tuple[float, ...]) -> tuple[list, list, list]:
