@@ -40,7 +40,7 @@ from service.scene import Scene, SceneError
 from service.scene.camera import Camera
 from service.scene.shapes import Disk, Sphere
 from service.scene.shutter_keys import AUTO_MAX_STEPS, CHORD_TOLERANCE, PROBE_INTERVALS, camera_inputs, camera_keys, shutter_times
-from service.scene.timeline import motion_problem, scene_at_time, shutter_open, targets_of, tracks_matrices
+from service.scene.timeline import motion_problem, scene_at_time, scenes_at_times, shutter_open, targets_of, tracks_matrices
 from service.settings import get_settings
 
 from .bvh.disks import Disks
@@ -95,7 +95,7 @@ def shutter_steps(scene: Scene, triangles: np.ndarray | None = None, shape_of_tr
         return None
     shutter = scene.camera.shutter
     assert shutter is not None
-    at_open, at_close = (scene_at_time(scene, t) for t in shutter_times(scene, np.array([0.0, 1.0])))
+    at_open, at_close = scenes_at_times(scene, shutter_times(scene, np.array([0.0, 1.0])))
     moving = [
         i for i, (s0, s1) in enumerate(zip(at_open.shapes, at_close.shapes, strict=True)) if not np.array_equal(s0.matrix(), s1.matrix())
     ]
@@ -130,25 +130,44 @@ def shutter_ends(scene: Scene) -> Ends:
     return shutter_steps(scene)
 
 
-def _object_corners(scene: Scene, i: int, triangles: np.ndarray | None, owner: np.ndarray | None) -> tuple[np.ndarray, float] | None:
+def _owner_boxes(triangles: np.ndarray | None, owner: np.ndarray | None) -> dict[int, tuple[np.ndarray, np.ndarray]] | None:
+    """{shape index: (lo, hi) float64, its triangles' box} of the frame's ``triangles`` by their shapes ``owner``, in one
+    pass (a mask per moving shape would read all the triangles once per shape); None without them."""
+    if triangles is None or owner is None:
+        return None
+    own = np.asarray(owner)
+    points = np.asarray(triangles)
+    if not len(own):
+        return {}
+    order = np.argsort(own, kind="stable")
+    shapes, first = np.unique(own[order], return_index=True)
+    corners = points[order].reshape(len(order), -1, 3)
+    lo = np.minimum.reduceat(corners.min(1), first, axis=0).astype(np.float64)
+    hi = np.maximum.reduceat(corners.max(1), first, axis=0).astype(np.float64)
+    return {int(si): (lo[j], hi[j]) for j, si in enumerate(shapes)}
+
+
+def _object_corners(
+    scene: Scene, i: int, triangles: np.ndarray | None, owner: np.ndarray | None, boxes: dict | None = None
+) -> tuple[np.ndarray, float] | None:
     """(the 8 corners of shape i's box in its object space, the box's world diagonal at frame k), or None when the
     shape has no triangles in the frame. A sphere: centre ± radius; a triangle shape: its frame's triangles' box
-    (without them: the unit cube)."""
+    (without them: the unit cube); ``boxes``: `_owner_boxes` of them, if already made."""
     shape = scene.shapes[i]
     if isinstance(shape, Sphere):
         lo, hi = np.asarray(shape.center) - shape.radius, np.asarray(shape.center) + shape.radius
         corners = np.array([[(lo, hi)[b >> a & 1][a] for a in range(3)] for b in range(8)])
         world = _affine(shape.matrix(), corners)
         return corners, float(np.linalg.norm(world.max(0) - world.min(0)))
-    if triangles is None or owner is None:
+    boxes = _owner_boxes(triangles, owner) if boxes is None else boxes
+    if boxes is not None:
+        if i not in boxes:
+            return None
+        lo, hi = boxes[i]
+    else:
         lo, hi = -np.ones(3), np.ones(3)
         world = _affine(shape.matrix(), np.array([[(lo, hi)[b >> a & 1][a] for a in range(3)] for b in range(8)]))
         lo, hi = world.min(0), world.max(0)
-    else:
-        mine = np.asarray(triangles)[np.asarray(owner) == i].reshape(-1, 3)
-        if not len(mine):
-            return None
-        lo, hi = mine.min(0).astype(np.float64), mine.max(0).astype(np.float64)
     world = np.array([[(lo, hi)[b >> a & 1][a] for a in range(3)] for b in range(8)])
     return _affine(np.linalg.inv(shape.matrix()), world), float(np.linalg.norm(hi - lo))
 
@@ -170,8 +189,9 @@ def auto_steps(
         return 2
     matrices = probes if probes is not None else _matrices_at(scene, moving, np.linspace(0.0, 1.0, PROBE_INTERVALS + 1))
     need = 1
+    boxes = _owner_boxes(triangles, owner)
     for i in moving:
-        box = _object_corners(scene, i, triangles, owner)
+        box = _object_corners(scene, i, triangles, owner, boxes)
         m = matrices.get(i)
         if box is None or m is None:
             continue

@@ -36,6 +36,7 @@ import hashlib
 import numbers
 import re
 from dataclasses import dataclass
+from collections.abc import Iterator
 from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
@@ -486,6 +487,14 @@ def shutter_open(scene: Scene) -> bool:
     return shutter is not None and shutter.close > shutter.open
 
 
+def _scene_with_values(scene: Scene, targets: list[Target], values: list[Any], t: float, limits: Limits) -> Scene:
+    """The scene with the tracks' ``values`` (at time ``t``) in place, each changed object validated (`SceneError`)."""
+    objects, problems = _checked_updates(scene, targets, values, t, limits)
+    if problems:
+        raise SceneError(problems)
+    return _with_objects(scene, objects, limits)
+
+
 def scene_at_time(scene: Scene, t: float, limits: Limits = DEFAULT_LIMITS) -> Scene:
     """The scene with every track evaluated at time ``t`` (a fraction of a frame allowed), nothing else changed:
     what the worker takes the shutter's ends from (`worker.motion_blur`)."""
@@ -495,10 +504,24 @@ def scene_at_time(scene: Scene, t: float, limits: Limits = DEFAULT_LIMITS) -> Sc
     targets, errors = targets_of(scene)
     if errors:
         raise SceneError(errors)
-    objects, problems = _checked_updates(scene, targets, [track_value(track, t) for track in animation.tracks], t, limits)
-    if problems:
-        raise SceneError(problems)
-    return _with_objects(scene, objects, limits)
+    return _scene_with_values(scene, targets, [track_value(track, t) for track in animation.tracks], t, limits)
+
+
+def scenes_at_times(scene: Scene, ts, limits: Limits = DEFAULT_LIMITS) -> Iterator[Scene]:
+    """`scene_at_time` at each of the times ``ts``, the same scenes bit for bit (`track_values` does the same
+    operations per time), with every track evaluated once for all of them rather than once per time. Each scene is
+    built (its changed objects validated) only when it is asked for, so that the first problem stops the rest."""
+    animation = scene.animation
+    ts = np.atleast_1d(np.asarray(ts, np.float64))
+    if animation is None or not animation.tracks:
+        yield from (scene for _ in ts)
+        return
+    targets, errors = targets_of(scene)
+    if errors:
+        raise SceneError(errors)
+    values = [track_values(track, ts) for track in animation.tracks]
+    for j, t in enumerate(ts):
+        yield _scene_with_values(scene, targets, [v[j] for v in values], float(t), limits)
 
 
 def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]:
@@ -518,11 +541,18 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
         return []
     shutter = scene.camera.shutter
     assert shutter is not None
-    for frame in animation.frames():
+    targets, errors = targets_of(scene)
+    if errors:
+        raise SceneError(errors)  # (as scene_at_time would)
+    frames = animation.frames()
+    # every track once at all the shutters' ends (`scenes_at_times`), each end's objects validated
+    ends = np.array([[f + shutter.open, f + shutter.close] for f in frames], np.float64).ravel()
+    scenes = scenes_at_times(scene, ends, limits)
+    for j, frame in enumerate(frames):
         keys = camera_keys(scene, frame, limits)
         if keys.problem:
             return [f"camera.shutter: at frame {frame} {keys.problem}"]
-        a, b = scene_at_time(scene, frame + shutter.open, limits), scene_at_time(scene, frame + shutter.close, limits)
+        a, b = next(scenes), next(scenes)
         for i, (s0, s1) in enumerate(zip(a.shapes, b.shapes, strict=True)):
             if np.array_equal(s0.matrix(), s1.matrix()):
                 continue
