@@ -54,7 +54,9 @@ def varied(seed: int, n: int = 24, camera: bool = False, shutter=(-0.5, 0.5)) ->
             ]
             tracks.append({"target": f"shapes[{j}].transform", "keys": keys})
         elif motion == 2:  # a swing out and back within the shutter: the same at its open and close
-            keys = [{"frame": f, "value": {"rotate": _quat(1, d), "translate": t.tolist()}} for f, d in ((1.5, 0.0), (2.0, 40.0), (2.5, 0.0))]
+            keys = [
+                {"frame": f, "value": {"rotate": _quat(1, d), "translate": t.tolist()}} for f, d in ((1.5, 0.0), (2.0, 40.0), (2.5, 0.0))
+            ]
             tracks.append({"target": f"shapes[{j}].transform", "keys": keys})
         elif motion == 3:  # a Catmull-Rom turn through several keys
             keys = [{"frame": float(f), "value": {"rotate": _quat(2, 30.0 * f), "translate": [float(f), 0.0, 0.0]}} for f in range(1, 5)]
@@ -159,7 +161,9 @@ def _old_shutter_problems(scene) -> list[str]:
 def opened(doc: dict, shutter=(-0.5, 0.5)):
     """The scene validated with its shutter closed, then opened (past the contract: what it would be given)."""
     scene = validate_scene({**doc, "camera": {**doc["camera"], "shutter": {"open": 0.0, "close": 0.0}}})
-    return scene.model_copy(update={"camera": scene.camera.model_copy(update={"shutter": type(scene.camera.shutter)(open=shutter[0], close=shutter[1])})})
+    return scene.model_copy(
+        update={"camera": scene.camera.model_copy(update={"shutter": type(scene.camera.shutter)(open=shutter[0], close=shutter[1])})}
+    )
 
 
 def test_the_contract_matches_the_scene_at_each_shutter_end():
@@ -169,7 +173,11 @@ def test_the_contract_matches_the_scene_at_each_shutter_end():
     assert shutter_problems(scene) == _old_shutter_problems(scene) == []
     # a disk that starts to move at frame 4 and emits: refused at frame 4, naming it
     doc["shapes"][5]["emission"] = [1, 1, 1]
-    keys = [{"frame": 1, "value": {"translate": [0, 0, 0]}}, {"frame": 3.6, "value": {"translate": [0, 0, 0]}}, {"frame": 5, "value": {"translate": [1, 0, 0]}}]
+    keys = [
+        {"frame": 1, "value": {"translate": [0, 0, 0]}},
+        {"frame": 3.6, "value": {"translate": [0, 0, 0]}},
+        {"frame": 5, "value": {"translate": [1, 0, 0]}},
+    ]
     doc["animation"]["tracks"].append({"target": "shapes[5].transform", "keys": keys})
     with pytest.raises(SceneError) as e:
         validate_scene(doc)

@@ -35,8 +35,8 @@ import functools
 import hashlib
 import numbers
 import re
-from dataclasses import dataclass
 from collections.abc import Iterator
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
@@ -44,7 +44,17 @@ from pydantic import BaseModel, TypeAdapter, ValidationError
 
 from .animation import Animation, Track, TransformKey
 from .errors import SceneError, format_validation_error
-from .interpolation import affine_matrix, interpolate, normalize_quaternion, polar_decomposition, quaternion_matrices, segments, slerp_between, slerp_keys, slerp_rows
+from .interpolation import (
+    affine_matrix,
+    interpolate,
+    normalize_quaternion,
+    polar_decomposition,
+    quaternion_matrices,
+    segments,
+    slerp_between,
+    slerp_keys,
+    slerp_rows,
+)
 from .limits import DEFAULT_LIMITS, Limits
 
 if TYPE_CHECKING:
@@ -548,7 +558,7 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     # every track once at all the shutters' ends (`scenes_at_times`), each end's objects validated
     ends = np.array([[f + shutter.open, f + shutter.close] for f in frames], np.float64).ravel()
     scenes = scenes_at_times(scene, ends, limits)
-    for j, frame in enumerate(frames):
+    for frame in frames:
         keys = camera_keys(scene, frame, limits)
         if keys.problem:
             return [f"camera.shutter: at frame {frame} {keys.problem}"]
