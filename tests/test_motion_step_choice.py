@@ -16,7 +16,7 @@ import pytest
 
 from service.scene import SceneError, validate_scene
 from service.scene.shutter_keys import AUTO_MAX_STEPS, CHORD_TOLERANCE, PROBE_INTERVALS, shutter_times
-from service.scene.timeline import scene_at, scene_at_time, shutter_problems
+from service.scene.timeline import scene_at, scene_at_time, shutter_problems, track_values, tracks_values
 from worker.motion_blur import shutter_steps
 
 FRAME = 2
@@ -199,3 +199,15 @@ def test_a_value_refused_at_a_shutter_end_is_the_same_error():
     with pytest.raises(SceneError) as old:
         scene_at_time(scene, 2.5)
     assert str(new.value) == str(old.value) and "at frame 2.5, shapes[1].transform" in str(new.value)
+
+
+def test_the_ends_tracks_are_evaluated_bit_for_bit():
+    """`tracks_values` (the linear transform tracks sharing key times together) is `track_values`, bit for bit, at
+    times between, at and beyond the keys; so the shutter's ends are the scenes `scene_at_time` gives."""
+    scene = opened(varied(8, n=30, camera=True))
+    ts = np.array([0.5, 1.0, 1.25, 1.75, 2.0, 2.3, 2.75, 3.0, 3.5])
+    assert tracks_values(scene.animation.tracks, ts) == [track_values(t, ts) for t in scene.animation.tracks]
+    still = scene_at(scene, FRAME)
+    steps = shutter_steps(still)
+    for end, t in zip(steps.ends, shutter_times(still, [0.0, 1.0]), strict=True):
+        assert end == scene_at_time(still, float(t))

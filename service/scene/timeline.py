@@ -51,6 +51,7 @@ from .interpolation import (
     polar_decomposition,
     quaternion_matrices,
     segments,
+    slerp,
     slerp_between,
     slerp_keys,
     slerp_rows,
@@ -209,6 +210,36 @@ def track_values(track: Track, ts) -> list[Any]:
         m = affine_matrix(t3, q, s9.reshape(3, 3))
         out.append([{"matrix": tuple(tuple(float(c) for c in row) for row in m)}])
     return out
+
+
+def tracks_values(tracks: list[Track], ts) -> list[list[Any]]:
+    """`track_values` of each track at the times ``ts``, bit for bit: the linear transform tracks that share their key
+    times have their translations and stretches interpolated together (the same element-wise operations) and
+    their slerps and matrices made by the same scalar functions, without each track's own small-array calls."""
+    ts = np.atleast_1d(np.asarray(ts, dtype=np.float64))
+    out: list[list[Any] | None] = [None] * len(tracks)
+    groups: dict[tuple, list[int]] = {}
+    for j, track in enumerate(tracks):
+        if track.interpolation == "linear" and len(track.keys) > 1 and track.keys[0].kind() == "transform":
+            groups.setdefault(tuple(float(k.frame) for k in track.keys), []).append(j)
+        else:
+            out[j] = track_values(track, ts)
+    for key_times, members in groups.items():
+        x = np.asarray(key_times, np.float64)
+        parts = [[_transform_parts(k.value) for k in tracks[j].keys] for j in members]  # type: ignore[arg-type]
+        translate = interpolate("linear", x, np.concatenate([[p[0] for p in ps] for ps in parts], axis=1), ts)
+        stretch = interpolate("linear", x, np.concatenate([[p[2].ravel() for p in ps] for ps in parts], axis=1), ts)
+        i, u = segments(x, ts)
+        for g, (j, ps) in enumerate(zip(members, parts, strict=True)):
+            q = np.asarray([p[1] for p in ps], np.float64)
+            values = []
+            for n in range(len(ts)):
+                m = affine_matrix(
+                    translate[n, 3 * g : 3 * g + 3], slerp(q[i[n]], q[i[n] + 1], u[n]), stretch[n, 9 * g : 9 * g + 9].reshape(3, 3)
+                )
+                values.append([{"matrix": tuple(tuple(float(c) for c in row) for row in m)}])
+            out[j] = values
+    return [o for o in out if o is not None]
 
 
 def track_matrices(track: Track, ts) -> np.ndarray:
@@ -529,7 +560,7 @@ def scenes_at_times(scene: Scene, ts, limits: Limits = DEFAULT_LIMITS) -> Iterat
     targets, errors = targets_of(scene)
     if errors:
         raise SceneError(errors)
-    values = [track_values(track, ts) for track in animation.tracks]
+    values = tracks_values(animation.tracks, ts)
     for j, t in enumerate(ts):
         yield _scene_with_values(scene, targets, [v[j] for v in values], float(t), limits)
 
