@@ -40,7 +40,7 @@ from service.scene import Scene, SceneError
 from service.scene.camera import Camera
 from service.scene.shapes import Disk, Sphere
 from service.scene.shutter_keys import AUTO_MAX_STEPS, CHORD_TOLERANCE, PROBE_INTERVALS, camera_inputs, camera_keys, shutter_times
-from service.scene.timeline import motion_problem, scene_at_time, shutter_open, targets_of, track_values
+from service.scene.timeline import motion_problem, scene_at_time, scenes_at_times, shutter_open, targets_of, tracks_matrices
 from service.settings import get_settings
 
 from .bvh.disks import Disks
@@ -72,15 +72,18 @@ Ends = ShutterSteps | None
 def _matrices_at(scene: Scene, moving: list[int], u: np.ndarray) -> dict[int, np.ndarray]:
     """{shape index: (len(u), 4, 4) its matrix at the fractions ``u`` of the shutter} of the ``moving`` shapes. Only a
     shape's transform moves it (`ShapeBase.matrix`: the composition of its transform), so its transform track's
-    values are its matrices (one matrix step each), without evaluating the rest of the scene."""
+    values are its matrices (one matrix step each), without evaluating (or validating) the rest of the scene: each
+    track once, vectorised over the times (`timeline.tracks_matrices`)."""
     assert scene.animation is not None
     targets, _ = targets_of(scene)
     ts = shutter_times(scene, u)
-    out: dict[int, np.ndarray] = {}
-    for track, target in zip(scene.animation.tracks, targets, strict=True):
-        if target.field == "transform" and len(target.owner) == 2 and target.owner[0] == "shapes" and target.owner[1] in moving:
-            out[target.owner[1]] = np.array([v[0]["matrix"] for v in track_values(track, ts)], np.float64)
-    return out
+    wanted = set(moving)
+    chosen = [
+        (target.owner[1], track)
+        for track, target in zip(scene.animation.tracks, targets, strict=True)
+        if target.field == "transform" and len(target.owner) == 2 and target.owner[0] == "shapes" and target.owner[1] in wanted
+    ]
+    return dict(zip([i for i, _ in chosen], tracks_matrices([t for _, t in chosen], ts), strict=True))
 
 
 def shutter_steps(scene: Scene, triangles: np.ndarray | None = None, shape_of_triangle: np.ndarray | None = None) -> Ends:
@@ -92,17 +95,21 @@ def shutter_steps(scene: Scene, triangles: np.ndarray | None = None, shape_of_tr
         return None
     shutter = scene.camera.shutter
     assert shutter is not None
-    at_open, at_close = (scene_at_time(scene, t) for t in shutter_times(scene, np.array([0.0, 1.0])))
+    at_open, at_close = scenes_at_times(scene, shutter_times(scene, np.array([0.0, 1.0])))
     moving = [
         i for i, (s0, s1) in enumerate(zip(at_open.shapes, at_close.shapes, strict=True)) if not np.array_equal(s0.matrix(), s1.matrix())
     ]
     # a shape back where it was at the close (a swing, a full turn) moves in between: its transform track's values
     # over the shutter say so (what the contract refuses to move, an emitter or an ellipsoid, it checks at the ends)
-    animated = [i for i in range(len(scene.shapes)) if i not in moving and motion_problem(scene.shapes[i], scene.shapes[i]) is None]
-    for i, m in _matrices_at(scene, animated, np.linspace(0.0, 1.0, PROBE_INTERVALS + 1)).items():
-        if not np.all(m == m[0]):
+    # the probes (every transform track once, at the PROBE_INTERVALS + 1 times) serve both this and `auto_steps`
+    moved = set(moving)
+    animated = [i for i in range(len(scene.shapes)) if i not in moved and motion_problem(scene.shapes[i], scene.shapes[i]) is None]
+    probes = _matrices_at(scene, moving + animated, np.linspace(0.0, 1.0, PROBE_INTERVALS + 1))
+    for i in animated:
+        m = probes.get(i)
+        if m is not None and not np.all(m == m[0]):
             moving.append(i)
-    k = shutter.steps or auto_steps(scene, moving, triangles, shape_of_triangle)
+    k = shutter.steps or auto_steps(scene, moving, triangles, shape_of_triangle, probes)
     u = np.linspace(0.0, 1.0, k)
     matrices = _matrices_at(scene, moving, u)
     for i in moving:  # the ends exactly as the scene gives them (a track's value and the validated shape agree)
@@ -123,42 +130,68 @@ def shutter_ends(scene: Scene) -> Ends:
     return shutter_steps(scene)
 
 
-def _object_corners(scene: Scene, i: int, triangles: np.ndarray | None, owner: np.ndarray | None) -> tuple[np.ndarray, float] | None:
+def _owner_boxes(triangles: np.ndarray | None, owner: np.ndarray | None) -> dict[int, tuple[np.ndarray, np.ndarray]] | None:
+    """{shape index: (lo, hi) float64, its triangles' box} of the frame's ``triangles`` by their shapes ``owner``, in one
+    pass (a mask per moving shape would read all the triangles once per shape); None without them."""
+    if triangles is None or owner is None:
+        return None
+    own = np.asarray(owner)
+    points = np.asarray(triangles)
+    if not len(own):
+        return {}
+    order = np.argsort(own, kind="stable")
+    shapes, first = np.unique(own[order], return_index=True)
+    corners = points[order].reshape(len(order), -1, 3)
+    lo = np.minimum.reduceat(corners.min(1), first, axis=0).astype(np.float64)
+    hi = np.maximum.reduceat(corners.max(1), first, axis=0).astype(np.float64)
+    return {int(si): (lo[j], hi[j]) for j, si in enumerate(shapes)}
+
+
+def _object_corners(
+    scene: Scene, i: int, triangles: np.ndarray | None, owner: np.ndarray | None, boxes: dict | None = None
+) -> tuple[np.ndarray, float] | None:
     """(the 8 corners of shape i's box in its object space, the box's world diagonal at frame k), or None when the
     shape has no triangles in the frame. A sphere: centre ± radius; a triangle shape: its frame's triangles' box
-    (without them: the unit cube)."""
+    (without them: the unit cube); ``boxes``: `_owner_boxes` of them, if already made."""
     shape = scene.shapes[i]
     if isinstance(shape, Sphere):
         lo, hi = np.asarray(shape.center) - shape.radius, np.asarray(shape.center) + shape.radius
         corners = np.array([[(lo, hi)[b >> a & 1][a] for a in range(3)] for b in range(8)])
         world = _affine(shape.matrix(), corners)
         return corners, float(np.linalg.norm(world.max(0) - world.min(0)))
-    if triangles is None or owner is None:
+    boxes = _owner_boxes(triangles, owner) if boxes is None else boxes
+    if boxes is not None:
+        if i not in boxes:
+            return None
+        lo, hi = boxes[i]
+    else:
         lo, hi = -np.ones(3), np.ones(3)
         world = _affine(shape.matrix(), np.array([[(lo, hi)[b >> a & 1][a] for a in range(3)] for b in range(8)]))
         lo, hi = world.min(0), world.max(0)
-    else:
-        mine = np.asarray(triangles)[np.asarray(owner) == i].reshape(-1, 3)
-        if not len(mine):
-            return None
-        lo, hi = mine.min(0).astype(np.float64), mine.max(0).astype(np.float64)
     world = np.array([[(lo, hi)[b >> a & 1][a] for a in range(3)] for b in range(8)])
     return _affine(np.linalg.inv(shape.matrix()), world), float(np.linalg.norm(hi - lo))
 
 
-def auto_steps(scene: Scene, moving: list[int], triangles: np.ndarray | None = None, owner: np.ndarray | None = None) -> int:
+def auto_steps(
+    scene: Scene,
+    moving: list[int],
+    triangles: np.ndarray | None = None,
+    owner: np.ndarray | None = None,
+    probes: dict[int, np.ndarray] | None = None,
+) -> int:
     """The fewest time steps K (2..AUTO_MAX_STEPS) for which the chords between them stay within CHORD_TOLERANCE of
     each moving shape's size from its path. The chord of a path p(u) over a segment of length h is off by at most
     h² max|p''| / 8, and the farthest point of a shape from its chord is a corner of its box (the error is affine in
     the point), so K - 1 = ceil(sqrt(max|p''| / (8 tol size))) with p'' the second differences of the box's corners
-    sampled at PROBE_INTERVALS + 1 times: 2 for a translation or a linear scale, ~11 θ + 1 for a turn of θ radians."""
+    sampled at PROBE_INTERVALS + 1 times: 2 for a translation or a linear scale, ~11 θ + 1 for a turn of θ radians.
+    ``probes``: {shape index: (PROBE_INTERVALS + 1, 4, 4)} its matrices at those times, if already evaluated."""
     if not moving:
         return 2
-    u = np.linspace(0.0, 1.0, PROBE_INTERVALS + 1)
-    matrices = _matrices_at(scene, moving, u)
+    matrices = probes if probes is not None else _matrices_at(scene, moving, np.linspace(0.0, 1.0, PROBE_INTERVALS + 1))
     need = 1
+    boxes = _owner_boxes(triangles, owner)
     for i in moving:
-        box = _object_corners(scene, i, triangles, owner)
+        box = _object_corners(scene, i, triangles, owner, boxes)
         m = matrices.get(i)
         if box is None or m is None:
             continue

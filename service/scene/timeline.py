@@ -35,6 +35,7 @@ import functools
 import hashlib
 import numbers
 import re
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -43,7 +44,18 @@ from pydantic import BaseModel, TypeAdapter, ValidationError
 
 from .animation import Animation, Track, TransformKey
 from .errors import SceneError, format_validation_error
-from .interpolation import affine_matrix, interpolate, normalize_quaternion, polar_decomposition, slerp_keys
+from .interpolation import (
+    affine_matrix,
+    interpolate,
+    normalize_quaternion,
+    polar_decomposition,
+    quaternion_matrices,
+    segments,
+    slerp,
+    slerp_between,
+    slerp_keys,
+    slerp_rows,
+)
 from .limits import DEFAULT_LIMITS, Limits
 
 if TYPE_CHECKING:
@@ -198,6 +210,94 @@ def track_values(track: Track, ts) -> list[Any]:
         m = affine_matrix(t3, q, s9.reshape(3, 3))
         out.append([{"matrix": tuple(tuple(float(c) for c in row) for row in m)}])
     return out
+
+
+def tracks_values(tracks: list[Track], ts) -> list[list[Any]]:
+    """`track_values` of each track at the times ``ts``, bit for bit: the linear transform tracks that share their key
+    times have their translations and stretches interpolated together (the same element-wise operations) and
+    their slerps and matrices made by the same scalar functions, without each track's own small-array calls."""
+    ts = np.atleast_1d(np.asarray(ts, dtype=np.float64))
+    out: list[list[Any] | None] = [None] * len(tracks)
+    groups: dict[tuple, list[int]] = {}
+    for j, track in enumerate(tracks):
+        if track.interpolation == "linear" and len(track.keys) > 1 and track.keys[0].kind() == "transform":
+            groups.setdefault(tuple(float(k.frame) for k in track.keys), []).append(j)
+        else:
+            out[j] = track_values(track, ts)
+    for key_times, members in groups.items():
+        x = np.asarray(key_times, np.float64)
+        parts = [[_transform_parts(k.value) for k in tracks[j].keys] for j in members]  # type: ignore[arg-type]
+        translate = interpolate("linear", x, np.concatenate([[p[0] for p in ps] for ps in parts], axis=1), ts)
+        stretch = interpolate("linear", x, np.concatenate([[p[2].ravel() for p in ps] for ps in parts], axis=1), ts)
+        i, u = segments(x, ts)
+        for g, (j, ps) in enumerate(zip(members, parts, strict=True)):
+            q = np.asarray([p[1] for p in ps], np.float64)
+            values = []
+            for n in range(len(ts)):
+                m = affine_matrix(
+                    translate[n, 3 * g : 3 * g + 3], slerp(q[i[n]], q[i[n] + 1], u[n]), stretch[n, 9 * g : 9 * g + 9].reshape(3, 3)
+                )
+                values.append([{"matrix": tuple(tuple(float(c) for c in row) for row in m)}])
+            out[j] = values
+    return [o for o in out if o is not None]
+
+
+def track_matrices(track: Track, ts) -> np.ndarray:
+    """A transform track's matrices at the times ``ts`` (frames), (len(ts), 4, 4) float64: `track_values`' matrices
+    (to rounding: the same operations, vectorised over the times), for the shutter's probes (worker/motion_blur.py),
+    which evaluate hundreds of tracks at 33 times per frame."""
+    ts = np.atleast_1d(np.asarray(ts, dtype=np.float64))
+    if track.interpolation == "hermite":
+        return np.array([v[0]["matrix"] for v in _hermite_transforms(track, track.times(), ts)], np.float64)
+    times = track.times()
+    parts = [_transform_parts(k.value) for k in track.keys]  # type: ignore[arg-type]
+    translate = interpolate(track.interpolation, times, [p[0] for p in parts], ts)
+    stretch = interpolate(track.interpolation, times, [p[2].ravel() for p in parts], ts).reshape(-1, 3, 3)
+    rotation = slerp_rows(times, [p[1] for p in parts], ts, hold=track.interpolation == "step")
+    out = np.zeros((len(ts), 4, 4))
+    out[:, :3, :3] = np.einsum("nij,njk->nik", quaternion_matrices(rotation), stretch)
+    out[:, :3, 3] = translate
+    out[:, 3, 3] = 1.0
+    return out
+
+
+def tracks_matrices(tracks: list[Track], ts) -> list[np.ndarray]:
+    """`track_matrices` of each of the transform ``tracks``; the linear and step tracks that share their key times
+    are evaluated together, one array operation for all of them (hundreds of moving shapes: one per track costs
+    ~1 ms of small-array calls each)."""
+    ts = np.atleast_1d(np.asarray(ts, dtype=np.float64))
+    out: list[np.ndarray | None] = [None] * len(tracks)
+    groups: dict[tuple, list[int]] = {}
+    for j, track in enumerate(tracks):
+        if track.interpolation in ("linear", "step") and len(track.keys) > 1:
+            groups.setdefault((track.interpolation, tuple(float(k.frame) for k in track.keys)), []).append(j)
+        else:
+            out[j] = track_matrices(track, ts)
+    for (mode, key_times), members in groups.items():
+        x = np.asarray(key_times, np.float64)
+        parts = [[_transform_parts(k.value) for k in tracks[j].keys] for j in members]  # type: ignore[arg-type]
+        translate = np.array([[p[0] for p in ps] for ps in parts], np.float64)  # (tracks, keys, 3)
+        stretch = np.array([[p[2].ravel() for p in ps] for ps in parts], np.float64)  # (tracks, keys, 9)
+        rotate = np.array([[p[1] for p in ps] for ps in parts], np.float64)  # (tracks, keys, 4)
+        rotate = rotate / np.sqrt((rotate * rotate).sum(-1))[..., None]
+        if mode == "step":
+            at = np.clip(np.searchsorted(x, ts, side="right") - 1, 0, len(x) - 1)
+            t3, s9, q = translate[:, at], stretch[:, at], rotate[:, at]
+        else:
+            i, u = segments(x, ts)
+            below, above = (u <= 0.0)[None, :, None], (u >= 1.0)[None, :, None]
+            t3, s9 = (
+                np.where(below, y[:, i], np.where(above, y[:, i + 1], y[:, i] + (y[:, i + 1] - y[:, i]) * u[None, :, None]))
+                for y in (translate, stretch)
+            )
+            q = slerp_between(rotate[:, i], rotate[:, i + 1], u)
+        m = np.zeros((len(members), len(ts), 4, 4))
+        m[..., :3, :3] = np.einsum("tnij,tnjk->tnik", quaternion_matrices(q), s9.reshape(len(members), len(ts), 3, 3))
+        m[..., :3, 3] = t3
+        m[..., 3, 3] = 1.0
+        for j, mj in zip(members, m, strict=True):
+            out[j] = mj
+    return [o for o in out if o is not None]
 
 
 def _hermite_parts(track: Track, part: str, default: tuple[float, ...]) -> tuple[list, list, list]:
@@ -428,6 +528,14 @@ def shutter_open(scene: Scene) -> bool:
     return shutter is not None and shutter.close > shutter.open
 
 
+def _scene_with_values(scene: Scene, targets: list[Target], values: list[Any], t: float, limits: Limits) -> Scene:
+    """The scene with the tracks' ``values`` (at time ``t``) in place, each changed object validated (`SceneError`)."""
+    objects, problems = _checked_updates(scene, targets, values, t, limits)
+    if problems:
+        raise SceneError(problems)
+    return _with_objects(scene, objects, limits)
+
+
 def scene_at_time(scene: Scene, t: float, limits: Limits = DEFAULT_LIMITS) -> Scene:
     """The scene with every track evaluated at time ``t`` (a fraction of a frame allowed), nothing else changed:
     what the worker takes the shutter's ends from (`worker.motion_blur`)."""
@@ -437,10 +545,24 @@ def scene_at_time(scene: Scene, t: float, limits: Limits = DEFAULT_LIMITS) -> Sc
     targets, errors = targets_of(scene)
     if errors:
         raise SceneError(errors)
-    objects, problems = _checked_updates(scene, targets, [track_value(track, t) for track in animation.tracks], t, limits)
-    if problems:
-        raise SceneError(problems)
-    return _with_objects(scene, objects, limits)
+    return _scene_with_values(scene, targets, [track_value(track, t) for track in animation.tracks], t, limits)
+
+
+def scenes_at_times(scene: Scene, ts, limits: Limits = DEFAULT_LIMITS) -> Iterator[Scene]:
+    """`scene_at_time` at each of the times ``ts``, the same scenes bit for bit (`track_values` does the same
+    operations per time), with every track evaluated once for all of them rather than once per time. Each scene is
+    built (its changed objects validated) only when it is asked for, so that the first problem stops the rest."""
+    animation = scene.animation
+    ts = np.atleast_1d(np.asarray(ts, np.float64))
+    if animation is None or not animation.tracks:
+        yield from (scene for _ in ts)
+        return
+    targets, errors = targets_of(scene)
+    if errors:
+        raise SceneError(errors)
+    values = tracks_values(animation.tracks, ts)
+    for j, t in enumerate(ts):
+        yield _scene_with_values(scene, targets, [v[j] for v in values], float(t), limits)
 
 
 def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]:
@@ -460,11 +582,18 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
         return []
     shutter = scene.camera.shutter
     assert shutter is not None
-    for frame in animation.frames():
+    targets, errors = targets_of(scene)
+    if errors:
+        raise SceneError(errors)  # (as scene_at_time would)
+    frames = animation.frames()
+    # every track once at all the shutters' ends (`scenes_at_times`), each end's objects validated
+    ends = np.array([[f + shutter.open, f + shutter.close] for f in frames], np.float64).ravel()
+    scenes = scenes_at_times(scene, ends, limits)
+    for frame in frames:
         keys = camera_keys(scene, frame, limits)
         if keys.problem:
             return [f"camera.shutter: at frame {frame} {keys.problem}"]
-        a, b = scene_at_time(scene, frame + shutter.open, limits), scene_at_time(scene, frame + shutter.close, limits)
+        a, b = next(scenes), next(scenes)
         for i, (s0, s1) in enumerate(zip(a.shapes, b.shapes, strict=True)):
             if np.array_equal(s0.matrix(), s1.matrix()):
                 continue
