@@ -125,10 +125,14 @@ def _fail_on_errors(fn):
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         from .frame_ranges import FrameRangeError
+        from .output_files import OutputPathError
         from .scene import SceneError
 
         try:
             return fn(*args, **kwargs)
+        except OutputPathError as e:  # -o or --preview cannot be written (checked before the render)
+            console.print(str(e), style="red", markup=False, highlight=False)
+            raise typer.Exit(EXIT_BAD_INPUT) from None
         except SceneError as e:
             console.print("[red]the scene is invalid:[/]")
             for m in e.messages:
@@ -800,6 +804,7 @@ def _render_in_process(settings: Settings, scene_path: Path, scene, output: Path
     from . import __version__
     from .imaging.exr import write_frame
     from .imaging.preview import write_png
+    from .output_files import OutputPathError
     from .scene import tile_grid
 
     total = len(tile_grid(scene.film))
@@ -810,9 +815,12 @@ def _render_in_process(settings: Settings, scene_path: Path, scene, output: Path
         # Rendering the same geometry again (a new camera, more samples) reuses its BVH (docs/prepared-scenes.md).
         share = DirectoryBvhShare(settings.prepared_cache_dir, settings.prepared_cache_bytes) if settings.share_prepared else None
         image, seconds = render_frame(scene, assets, progress=lambda done, n: bar.update(task, completed=done, total=n), bvh_share=share)
-    write_frame(output, image, scene, seconds, __version__)  # with film.denoise, the denoised layer too
-    if preview:
-        write_png(preview, image)
+    try:  # (both checked before the render: what fails here is the disk itself, e.g. full)
+        write_frame(output, image, scene, seconds, __version__)  # with film.denoise, the denoised layer too
+        if preview:
+            write_png(preview, image)
+    except OSError as e:
+        raise OutputPathError(f"the rendered image could not be written ({e.strerror or e})") from None
     console.print(f"wrote {output} in {seconds:.2f} s")
     _exit_at_once.armed = True
 
@@ -877,6 +885,7 @@ def _render(
     frame: int | None,
     allow_outside: bool,
 ) -> None:
+    from .output_files import check_writable
     from .scene import validate_scene
     from .scene.frame_document import frame_document
     from .scene_files import apply_overrides, check_named_files, load_scene_file
@@ -886,6 +895,10 @@ def _render(
     # A bad scene, or a file it names that is missing or outside its folder, fails here, before any farm starts.
     validated = validate_scene(data, settings.limits)
     check_named_files(validated, scene.parent, allow_outside=allow_outside)
+    # and the files it writes, before a render that could take minutes is lost at its end
+    check_writable("-o", output)
+    if preview:
+        check_writable("--preview", preview)
     if in_process:
         _render_in_process(settings, scene, validated, output, preview, allow_outside)
         return

@@ -157,6 +157,28 @@ def test_a_file_the_scene_names_that_is_missing_or_unreadable_is_named(tmp_path)
     assert not (tmp_path / "x.exr").exists()
 
 
+def test_an_output_that_cannot_be_written_is_named_before_the_render(scene_file, tmp_path):
+    """-o or --preview in a "folder" that is a file, or a folder itself: exit 2 naming the option, before any render
+    (no farm started, no tile rendered; in-process or not), no traceback."""
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    cases = [
+        (("-o", blocker / "x.exr"), "-o", "is not a folder"),
+        (("-o", tmp_path / "out.exr", "--preview", blocker / "p.png"), "--preview", "is not a folder"),
+        (("-o", tmp_path), "-o", "is a folder"),
+    ]
+    for args, option, why in cases:
+        for mode in (("--in-process",), ()):
+            t0 = time.monotonic()
+            r = clfarm_in_process("render", scene_file, *args, *mode)
+            text = " ".join(r.stderr.split())
+            assert r.exit_code == 2, (args, mode, r.stderr)
+            assert text.startswith(f"{option} ") and why in text and "Traceback" not in r.stderr + r.stdout, text
+            assert "rendering" not in r.stdout + r.stderr and "temporary local farm" not in r.stdout + r.stderr
+            assert time.monotonic() - t0 < 10
+    assert not (tmp_path / "out.exr").exists()
+
+
 def test_client_commands_against_a_running_farm(shared_farm, scene_file, tmp_path):
     env = {"CLFARM_URL": shared_farm.url}
 
