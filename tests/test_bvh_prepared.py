@@ -105,6 +105,10 @@ def _corruptions(header, nodes, prims, tris):
     yield "other builder", {**header, "builder": "0" * 16}, nodes, prims
     yield "bad packet width", {**header, "packet_width": 5}, nodes, prims
     yield "bad root", {**header, "root": n_nodes + 3}, nodes, prims
+    # counts no int holds, or no int32 (JSON's 1e400 reads as inf): refused as the others, not an OverflowError
+    for field in ("root", "packet_width", "nodes", "prims"):
+        yield f"{field} inf", {**header, field: float("inf")}, nodes, prims
+    yield "root below int32", {**header, "root": -(2**70)}, nodes, prims
 
 
 def test_corrupt_or_hostile_blobs_are_refused(built):

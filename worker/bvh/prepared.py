@@ -153,8 +153,10 @@ def from_bytes(data: bytes | memoryview, triangles: np.ndarray, spheres: np.ndar
         root, width = int(header["root"]), int(header["packet_width"])
         n_nodes, n_prims = int(header["nodes"]), int(header["prims"])
         stats = header.get("stats") or {}
-    except (ValueError, KeyError, TypeError) as e:
+    except (ValueError, KeyError, TypeError, OverflowError) as e:  # (OverflowError: a count of inf, int() of 1e400)
         raise ValueError(f"prepared BVH: bad header ({e})") from None
+    if not -(2**31) <= root < 2**31:  # a reference is an int32 (a leaf's is negative)
+        raise ValueError("prepared BVH: root out of range")
     if header.get("format") != FORMAT or header.get("builder") != BUILDER_VERSION:
         raise ValueError("prepared BVH: another format or builder version")
     if width not in (4, 8, 16) or n_nodes < 0 or n_prims < 0 or n_nodes % NODE_FLOATS or n_prims % (2 * width):
