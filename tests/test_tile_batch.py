@@ -113,3 +113,24 @@ def test_kill_9_of_a_worker_holding_a_batch_loses_and_doubles_nothing(tmp_path):
         assert sum(t["attempts"] for t in job["tiles"]) == 16 + len(retaken)  # nothing rendered twice but the victim's
         farm.client.fetch_image(jid, tmp_path / "out.exr")
         assert_same_image(tmp_path / "out.exr", reference)
+
+
+def test_a_batch_over_the_apis_upload_limit_goes_in_parts(api_farm):  # noqa: F811
+    """The module's farm takes 64 KB a request (max_upload_bytes): a worker that claims and batches a whole job's
+    36 tiles (~240 KB together) had its batch refused with 413 and every tile failed (the job with them); the
+    batch now goes in halves until each part fits, and each tile is rendered once."""
+    _cancel_unfinished(api_farm)
+    raw = tiny_scene(width=48, height=48, tile=8, spp=2, seed=4, name="parts")
+    with api_farm.own_workers() as farm:
+        proc = farm.add_worker(CLFARM_CLAIM_BATCH_SECONDS="30", CLFARM_UPLOAD_BATCH_TILES="64", CLFARM_UPLOAD_BATCH_SECONDS="60")
+        farm.wait_workers(1)
+        job = farm.wait_job(farm.client.submit(raw, no_cache=True)["id"], timeout=120)
+        assert job["state"] == "done", (job.get("error"), farm.log_tail(farm.log_name(proc), 20))
+        assert sum(t["attempts"] for t in job["tiles"]) == 36
+
+
+def _cancel_unfinished(farm) -> None:
+    """(the module's first test leaves a job behind, whose tiles a worker would take over)"""
+    for job in farm.client.jobs()["jobs"]:
+        if job["state"] not in ("done", "failed", "cancelled"):
+            farm.client.cancel(job["id"])

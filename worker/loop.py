@@ -817,6 +817,11 @@ class Worker:
             if len(outcomes) != len(batch):
                 raise RuntimeError(f"the API answered {len(outcomes)} outcomes for a batch of {len(batch)} tiles")
         except Exception as e:  # the whole request: each tile as if its own upload had met it
+            if isinstance(e, ApiRefused) and e.status == 413 and len(batch) > 1:
+                # over the API's max_upload_bytes together (a batch of many claimed tiles): halves, each its own request
+                for part in (batch[: len(batch) // 2], batch[len(batch) // 2 :]):
+                    self._upload_part(part)
+                return
             for r in batch:
                 with self.task_log.task(_log_key(r.cur.task)):
                     self._upload_logged(r.cur, _raiser(e), r.seconds)
@@ -824,6 +829,15 @@ class Worker:
         for r, outcome in zip(batch, outcomes, strict=True):
             with self.task_log.task(_log_key(r.cur.task)):
                 self._upload_logged(r.cur, functools.partial(_outcome, outcome), r.seconds)
+
+    def _upload_part(self, part: list[_Rendered]) -> None:
+        """Part of a batch the API refused as too large: one tile as its own upload, more as a smaller batch."""
+        if len(part) > 1:
+            self._upload_tiles(part)
+            return
+        (r,) = part
+        with self.task_log.task(_log_key(r.cur.task)):
+            self._upload_logged(r.cur, functools.partial(r.send, _worth_it([r.cur])), r.seconds)
 
     def _upload_logged(self, cur: _InFlight, send: Callable[[], dict], seconds: float) -> None:
         task = cur.task
