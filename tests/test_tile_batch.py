@@ -134,3 +134,24 @@ def _cancel_unfinished(farm) -> None:
     for job in farm.client.jobs()["jobs"]:
         if job["state"] not in ("done", "failed", "cancelled"):
             farm.client.cancel(job["id"])
+
+
+def test_a_higher_priority_job_the_worker_cannot_take_does_not_undo_its_batches(api_farm):  # noqa: F811
+    """A job of a higher band that needs a tag this worker lacks waits all along: the worker's check for higher
+    work (worker/loop.py: _higher_priority_waits) reads true each time. It gave its whole batch back after every
+    tile (36 tiles of ~0.1 s: 18 releases, hundreds of claim and release events); now the checks space out after a release
+    whose claim got nothing of the higher band, and the job renders each tile once."""
+    _cancel_unfinished(api_farm)
+    raw = tiny_scene(width=48, height=48, tile=8, spp=slow_spp(0.1, tile=8), seed=4, name="behind")
+    with api_farm.own_workers() as farm:
+        proc = farm.add_worker(CLFARM_WORKER_ID="pw", CLFARM_CLAIM_BATCH_SECONDS="30")
+        farm.wait_workers(1)
+        high = farm.client.submit(raw, no_cache=True, priority=90, require_tags="nobody-has-this")["id"]
+        low = farm.client.submit(raw, no_cache=True)["id"]
+        job = farm.wait_job(low, timeout=120)
+        assert job["state"] == "done", (job.get("error"), farm.log_tail(farm.log_name(proc), 30))
+        assert sum(t["attempts"] for t in job["tiles"]) == 36
+        releases = [line for line in farm.log_tail(farm.log_name(proc), 5000).splitlines() if "tiles claimed and not started" in line]
+        assert 1 <= len(releases) <= 8, releases  # measured: 18 before, 4 after (tiles of ~0.1 s)
+        assert farm.client.job(high, tiles=False)["state"] == "queued"
+        farm.client.cancel(high)

@@ -35,7 +35,9 @@ job's scene.
   leases lapse and they are rendered again); a stop, a drain or a disable gives back those not
   started, and one taken over or cancelled while it waited is given back unrendered; so does a
   job of a higher priority waiting (checked every ``PRIORITY_CHECK_SECONDS``), which then gets
-  the next claim.
+  the next claim; where that claim gets nothing of the higher band (its work needs a tag this
+  worker lacks, or blocklists it), the checks space out up to ``PRIORITY_CHECK_MAX_SECONDS``.
+  A batch upload the API refuses as too large (413) goes in halves.
 * Redis or the API being down never loses the tile in hand: every call backs
   off and retries, and the lease keeps being renewed where possible; if it
   lapses meanwhile, the fence makes the late upload harmless. A claim names
@@ -107,6 +109,11 @@ log = logging.getLogger("clfarm.worker")
 T = TypeVar("T")
 
 PRIORITY_CHECK_SECONDS = 0.1  # how late a higher-priority job may see a worker's tiles claimed together go back
+# A higher band's waiting task this worker cannot take (its job's tags, a blocklist) makes every check true: after
+# a release whose claim got nothing of a higher band, the checks space out, doubling up to this (a batch lasts
+# about claim_batch_seconds anyway, after which the claim goes by priority), instead of a release of the whole
+# batch after every tile (each tile's claim and release events, over and over)
+PRIORITY_CHECK_MAX_SECONDS = 5.0
 EXIT_TASK_TIMEOUT = 75  # EX_TEMPFAIL: a task hung past tile_timeout_seconds; restart this worker
 
 
@@ -200,6 +207,8 @@ class Worker:
         self.queued: deque[_InFlight] = deque()  # claimed with the one rendering, not started yet (claim_batch_seconds)
         self.tile_seconds: dict[str, float] = {}  # the last tile's render time of each recent job (sizes a claim)
         self._priority_checked = 0.0  # when _higher_priority_waits last asked
+        self._priority_spacing = PRIORITY_CHECK_SECONDS  # its spacing now (`_after_priority_release`)
+        self._released_band: int | None = None  # the band of the tiles last given back for a higher one
         self.pending: list[_Rendered] = []  # rendered, waiting to be uploaded (a batch being gathered)
         self.uploading: list[_InFlight] = []  # rendered, being uploaded
         self._upload_thread: threading.Thread | None = None
@@ -242,8 +251,12 @@ class Worker:
         try:
             while not self.stopping.is_set():
                 if self.queued:
-                    if self.mark in ("draining", "disabled") or self._higher_priority_waits():
+                    if self.mark in ("draining", "disabled"):
                         self._release_queued()  # a drained or disabled worker keeps only the task in hand
+                        continue
+                    if self._higher_priority_waits():
+                        self._released_band = _band(self.queued[0].task.stream)
+                        self._release_queued()
                         continue
                     self._run_task(self.queued[0].task, self.queued.popleft())
                     continue
@@ -256,6 +269,7 @@ class Worker:
                     if doorbell is not None:
                         self._redis(functools.partial(self.queue.wait_for_work, doorbell, idle_wait))
                     continue
+                self._after_priority_release(tasks[0])
                 self.queued.extend(_InFlight(t) for t in tasks[1:])  # renewed by the lease thread from now on
                 self._priority_checked = time.monotonic()  # the claim found nothing of a higher priority
                 self._run_task(tasks[0])
@@ -325,13 +339,23 @@ class Worker:
         """Whether a job of a higher priority than the tiles claimed together waits (checked every
         ``PRIORITY_CHECK_SECONDS`` at most): they go back, and the next claim takes its tile."""
         now = time.monotonic()
-        if now - self._priority_checked < PRIORITY_CHECK_SECONDS:
+        if now - self._priority_checked < self._priority_spacing:
             return False
         self._priority_checked = now
         try:
             return self.queue.work_above(self.queued[0].task.stream)
         except redis.RedisError:
             return False  # the claim after these finds it
+
+    def _after_priority_release(self, claimed: Task) -> None:
+        """The claim after tiles went back for a higher band: it took that band's work (the checks stay
+        `PRIORITY_CHECK_SECONDS` apart), or the same or a lower band's (the waiting work is not this worker's:
+        they space out, up to `PRIORITY_CHECK_MAX_SECONDS`)."""
+        if self._released_band is None:
+            return
+        futile = _band(claimed.stream) <= self._released_band
+        self._priority_spacing = min(PRIORITY_CHECK_MAX_SECONDS, 2 * self._priority_spacing) if futile else PRIORITY_CHECK_SECONDS
+        self._released_band = None
 
     def _release_queued(self) -> None:
         """Give back the tasks claimed with an earlier one and not started (stopping, draining, disabled):
@@ -919,6 +943,11 @@ def _raiser(e: Exception) -> Callable[[], dict]:
         raise e
 
     return send
+
+
+def _band(stream: str) -> int:
+    """The priority band of a task stream (``...:tasks:050``: Queue.work_above reads it the same way)."""
+    return int(stream.rsplit(":", 1)[1])
 
 
 def _log_key(task: Task) -> tuple[str, str, int, str]:
