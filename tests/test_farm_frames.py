@@ -182,10 +182,13 @@ def flythrough(width: int = 16, height: int = 16, tile: int = 8, spp: int = 2) -
 
 
 def test_a_24_frame_flythrough_survives_a_kill_9_of_a_worker_mid_sequence(farm_factory, tmp_path):
-    # 128 spp: each frame's tiles take long enough that the kill lands mid-sequence (at 2 spp the
-    # whole sequence could end between two polls once uploads were batched)
-    scene = flythrough(spp=128)
-    farm = farm_factory(workers=1, lease=1.5)
+    # 256 spp and one tile per upload: each frame's tiles take long enough, and frames finish one
+    # after another rather than in bursts, so the kill lands mid-sequence (at 2 spp, or with a batch of
+    # 32 uploads ending eight frames at once, the sequence could end between two polls of a loaded
+    # machine). The workers still claim several tiles at once (claim_batch_seconds): the victim dies
+    # holding a batch.
+    scene = flythrough(spp=256)
+    farm = farm_factory(workers=1, lease=1.5, env={"CLFARM_UPLOAD_BATCH_TILES": "1"})
     victim = farm.wait_workers(1)[0]["id"]
     farm.add_worker()
     farm.wait_workers(2)
