@@ -16,7 +16,8 @@ import pytest
 from service.scene import validate_scene
 from service.scene.timeline import scene_at, scene_at_time
 from tests.image_blocks import blocks
-from tests.test_motion_ellipsoids import FRAME, trace_at
+from tests.motion_rays import trace_at
+from tests.motion_stills import FRAME, average_of_stills, block_error, render_at_frame, shape_in_front_of_a_wall
 from tests.test_motion_steps import piecewise
 from worker.bvh.build import EMPTY_REF
 from worker.bvh.disks import Disks
@@ -161,51 +162,30 @@ def tumbling(spp: int, shutter=(-0.5, 0.5), tile: int = 32, seed: int = 5) -> di
         {"frame": f, "value": {"translate": [0.8 * (f - 2), 0, 0], "rotate": q_axis(70 * (f - 2)), "scale": [1.4, 0.5, 1.0]}}
         for f in (1, 2, 3)
     ]
-    return {
-        "camera": {"eye": [0, 0, 5], "target": [0, 0, 0], "fov": 40, "shutter": {"open": shutter[0], "close": shutter[1]}},
-        "film": {"width": 32, "height": 32, "tile_size": tile, "filter": {"type": "box", "radius": 0.5}},
-        "integrator": {"type": "path", "spp": spp, "max_depth": 2, "seed": seed},
-        "shapes": [
-            {
-                "type": "disk",
-                "radius": 1.0,
-                "transform": [{"scale": [1.4, 0.5, 1.0]}],
-                "material": {"type": "diffuse", "reflectance": [0.8, 0.4, 0.2]},
-            },
-            {"type": "rectangle", "transform": [{"scale": 3}, {"translate": [0, 0, -1]}]},
-        ],
-        "lights": [{"type": "environment", "radiance": 1.0}, {"type": "point", "position": [1, 2, 3], "intensity": 6}],
-        "animation": {"start": 1, "end": 3, "tracks": [{"target": "shapes[0].transform", "keys": keys}]},
+    shape = {
+        "type": "disk",
+        "radius": 1.0,
+        "transform": [{"scale": [1.4, 0.5, 1.0]}],
+        "material": {"type": "diffuse", "reflectance": [0.8, 0.4, 0.2]},
     }
-
-
-def render(d: dict) -> np.ndarray:
-    return render_frame(scene_at(validate_scene(d), FRAME))[0].rgba.astype(np.float64)
+    return shape_in_front_of_a_wall(shape, keys, spp, shutter, tile, seed)
 
 
 @pytest.fixture(scope="module")
 def stills() -> np.ndarray:
-    scene = validate_scene(tumbling(8, shutter=(0.0, 0.0)))
-    out = []
-    for j in range(24):
-        still = scene_at_time(scene, FRAME - 0.5 + (j + 0.5) / 24).model_copy(update={"animation": None})
-        still = still.model_copy(update={"integrator": still.integrator.model_copy(update={"seed": 100 + j})})
-        out.append(render_frame(still)[0].rgba.astype(np.float64))
-    return np.mean(out, axis=0)
+    return average_of_stills(tumbling(8, shutter=(0.0, 0.0)))
 
 
 def test_a_tumbling_disk_converges_to_the_average_of_stills(stills):
-    ref = blocks(stills[..., :3], 4)
-
     def error(image: np.ndarray) -> float:
-        return float(np.abs(blocks(image[..., :3], 4) - ref).mean())
+        return block_error(image, stills)
 
-    sharp = error(render(tumbling(64, shutter=(0.0, 0.0))))
-    coarse, fine = error(render(tumbling(32))), error(render(tumbling(256)))
+    sharp = error(render_at_frame(tumbling(64, shutter=(0.0, 0.0))))
+    coarse, fine = error(render_at_frame(tumbling(32))), error(render_at_frame(tumbling(256)))
     # measured (32 / 256 spp against 24 stills at 8 spp): 0.0047 / 0.0026, the sharp frame 0.0087
     assert fine < 0.75 * coarse and fine < 0.5 * sharp, (coarse, fine, sharp)
 
 
 def test_a_tumbling_disk_is_the_same_tiled_and_untiled():
-    image = render(tumbling(8))
-    assert np.array_equal(image, render(tumbling(8, tile=8)))
+    image = render_at_frame(tumbling(8))
+    assert np.array_equal(image, render_at_frame(tumbling(8, tile=8)))

@@ -19,6 +19,8 @@ import kernels
 from service.scene import validate_scene
 from service.scene.timeline import scene_at, scene_at_time
 from tests.image_blocks import blocks
+from tests.motion_rays import trace_at
+from tests.motion_stills import FRAME, average_of_stills, block_error, render_at_frame, shape_in_front_of_a_wall
 from tests.test_ellipsoid import oct_decode, random_maps
 from tests.test_motion_blur_mesh import TRACE_AT
 from tests.test_motion_steps import piecewise
@@ -26,8 +28,6 @@ from worker.bvh.build import EMPTY_REF
 from worker.bvh.ellipsoids import MovingSpheres
 from worker.geometry import GeometryBuffers
 from worker.render import render_frame
-
-FRAME = 2
 
 
 def spinning_ellipsoids(rng, n=24, k=4, round_every=4):
@@ -71,32 +71,6 @@ def reference(o, d, centres, maps):
     normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
     cos = np.abs(normal @ d) / np.linalg.norm(d)
     return t, normal, cos
-
-
-def trace_at(
-    spheres: np.ndarray, ms: MovingSpheres | None, o: np.ndarray, d: np.ndarray, times: np.ndarray, **geometry
-) -> tuple[np.ndarray, np.ndarray]:
-    """(closest hits (t, u, v, prim bits) (n, 4), occluded (n,)) of rays at their times through a BVH of the spheres
-    (``geometry``: ``triangles`` and the builder's other inputs, disks: tests/test_motion_disks.py)."""
-    import pyopencl as cl
-
-    dev = device()
-    triangles = geometry.pop("triangles", np.zeros((0, 3, 3), np.float32))
-    geo = GeometryBuffers.build(triangles, spheres, moving_spheres=ms, **geometry).upload(dev)
-    n = len(o)
-    org = np.concatenate([o, np.full((n, 1), 3.0e38, np.float32)], 1).astype(np.float32)
-    dirs = np.concatenate([d, times[:, None]], 1).astype(np.float32)
-    mf = cl.mem_flags
-    ob = cl.Buffer(dev.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=org)
-    db = cl.Buffer(dev.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=dirs)
-    out, occ = np.empty((n, 4), np.float32), np.empty(n, np.int32)
-    outb, occb = cl.Buffer(dev.ctx, mf.WRITE_ONLY, out.nbytes), cl.Buffer(dev.ctx, mf.WRITE_ONLY, occ.nbytes)
-    prog = dev.program(kernels.source_from_text(TRACE_AT), tuple(geo.kernel_args.build_options))
-    size = (dev.global_size(n),), (dev.local_size,)
-    cl.Kernel(prog, "trace_at")(dev.queue, *size, *geo.kernel_args, ob, db, np.int32(n), outb, occb)
-    cl.enqueue_copy(dev.queue, out, outb)
-    cl.enqueue_copy(dev.queue, occ, occb)
-    return out, occ
 
 
 def test_rays_at_random_times_hit_what_brute_force_hits():
@@ -182,51 +156,30 @@ def spinning(spp: int, shutter=(-0.5, 0.5), tile: int = 32, seed: int = 5) -> di
         {"frame": f, "value": {"translate": [0.4 * (f - 2), 0, 0], "rotate": q_z(60 * (f - 2)), "scale": [1.4, 0.35, 0.35]}}
         for f in (1, 2, 3)
     ]
-    return {
-        "camera": {"eye": [0, 0, 5], "target": [0, 0, 0], "fov": 40, "shutter": {"open": shutter[0], "close": shutter[1]}},
-        "film": {"width": 32, "height": 32, "tile_size": tile, "filter": {"type": "box", "radius": 0.5}},
-        "integrator": {"type": "path", "spp": spp, "max_depth": 2, "seed": seed},
-        "shapes": [
-            {
-                "type": "sphere",
-                "radius": 1.0,
-                "transform": [{"scale": [1.4, 0.35, 0.35]}],
-                "material": {"type": "diffuse", "reflectance": [0.8, 0.4, 0.2]},
-            },
-            {"type": "rectangle", "transform": [{"scale": 3}, {"translate": [0, 0, -1]}]},
-        ],
-        "lights": [{"type": "environment", "radiance": 1.0}, {"type": "point", "position": [1, 2, 3], "intensity": 6}],
-        "animation": {"start": 1, "end": 3, "tracks": [{"target": "shapes[0].transform", "keys": keys}]},
+    shape = {
+        "type": "sphere",
+        "radius": 1.0,
+        "transform": [{"scale": [1.4, 0.35, 0.35]}],
+        "material": {"type": "diffuse", "reflectance": [0.8, 0.4, 0.2]},
     }
-
-
-def render(d: dict) -> np.ndarray:
-    return render_frame(scene_at(validate_scene(d), FRAME))[0].rgba.astype(np.float64)
+    return shape_in_front_of_a_wall(shape, keys, spp, shutter, tile, seed)
 
 
 @pytest.fixture(scope="module")
 def stills() -> np.ndarray:
-    scene = validate_scene(spinning(8, shutter=(0.0, 0.0)))
-    out = []
-    for j in range(24):
-        still = scene_at_time(scene, FRAME - 0.5 + (j + 0.5) / 24).model_copy(update={"animation": None})
-        still = still.model_copy(update={"integrator": still.integrator.model_copy(update={"seed": 100 + j})})
-        out.append(render_frame(still)[0].rgba.astype(np.float64))
-    return np.mean(out, axis=0)
+    return average_of_stills(spinning(8, shutter=(0.0, 0.0)))
 
 
 def test_a_spinning_ellipsoid_converges_to_the_average_of_stills(stills):
-    ref = blocks(stills[..., :3], 4)
-
     def error(image: np.ndarray) -> float:
-        return float(np.abs(blocks(image[..., :3], 4) - ref).mean())
+        return block_error(image, stills)
 
-    sharp = error(render(spinning(64, shutter=(0.0, 0.0))))
-    coarse, fine = error(render(spinning(32))), error(render(spinning(256)))
+    sharp = error(render_at_frame(spinning(64, shutter=(0.0, 0.0))))
+    coarse, fine = error(render_at_frame(spinning(32))), error(render_at_frame(spinning(256)))
     # measured (32 / 256 spp against 24 stills at 8 spp): 0.0051 / 0.0029, the sharp frame 0.0086
     assert fine < 0.75 * coarse and fine < 0.5 * sharp, (coarse, fine, sharp)
 
 
 def test_a_spinning_ellipsoid_is_the_same_tiled_and_untiled():
-    image = render(spinning(8))
-    assert np.array_equal(image, render(spinning(8, tile=8)))
+    image = render_at_frame(spinning(8))
+    assert np.array_equal(image, render_at_frame(spinning(8, tile=8)))

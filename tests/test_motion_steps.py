@@ -24,6 +24,7 @@ from service.scene import SceneError, validate_scene
 from service.scene.timeline import scene_at, scene_at_time
 from tests.bvh_walk import walk_tree
 from tests.image_blocks import blocks
+from tests.motion_rays import trace_at
 from tests.test_motion_blur_mesh import EDGE, TRACE_AT
 from worker.bvh.build import EMPTY_REF, SPH_ROWS, TRI_ROWS, build_bvh, decode_leaf
 from worker.bvh.ellipsoids import MovingSpheres
@@ -261,29 +262,14 @@ def ref_spheres(o, d, c, r):
 
 
 def test_rays_at_random_times_hit_the_segments_brute_force_hits():
-    import pyopencl as cl
-
     rng = np.random.default_rng(9)
     tris, mt = rotating_triangles(rng)
     spheres, ms = orbiting_spheres(rng)
-    dev = device()
-    geo = GeometryBuffers.build(tris, spheres, moving_triangles=mt, moving_spheres=ms).upload(dev)
     n = 1500
     times = rng.uniform(0, 1, n).astype(np.float32)
     o = rng.uniform(-6, 6, (n, 3)).astype(np.float32)
     d = (rng.normal(size=(n, 3)) * rng.uniform(0.2, 5.0, (n, 1))).astype(np.float32)
-    org = np.concatenate([o, np.full((n, 1), 3.0e38, np.float32)], 1)
-    dirs = np.concatenate([d, times[:, None]], 1)
-    mf = cl.mem_flags
-    ob = cl.Buffer(dev.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=org)
-    db = cl.Buffer(dev.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=dirs)
-    out, occ = np.empty((n, 4), np.float32), np.empty(n, np.int32)
-    outb, occb = cl.Buffer(dev.ctx, mf.WRITE_ONLY, out.nbytes), cl.Buffer(dev.ctx, mf.WRITE_ONLY, occ.nbytes)
-    prog = dev.program(kernels.source_from_text(TRACE_AT), tuple(geo.kernel_args.build_options))
-    size = (dev.global_size(n),), (dev.local_size,)
-    cl.Kernel(prog, "trace_at")(dev.queue, *size, *geo.kernel_args, ob, db, np.int32(n), outb, occb)
-    cl.enqueue_copy(dev.queue, out, outb)
-    cl.enqueue_copy(dev.queue, occ, occb)
+    out, occ = trace_at(spheres, ms, o, d, times, triangles=tris, moving_triangles=mt)
     t, prim = out[:, 0], out[:, 3].copy().view(np.int32)
     checked = moving_tri_hits = moving_sphere_hits = 0
     for q in range(n):
