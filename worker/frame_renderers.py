@@ -11,16 +11,25 @@ frame whose shapes moved refits the resident tree of the same primitives
 (worker/resident_geometry.py), or builds one when the refit tree would be too
 slow to trace or the primitives changed.
 Frames are handed out in order, so a couple of renderers in an LRU suffice.
+
+A frame whose evaluated scene differs from the previous frame's only in the
+camera and the seed (`camera_only`: the scenes' parts compared, exactly) does
+not prepare at all: it is the previous renderer with the camera's arguments
+made again (`SceneRenderer.with_camera`: every device buffer shared, no scene
+compile, no BVH lookup, no upload). ``scene_reuses`` counts them; the worker
+logs "scene reused (camera only)".
 """
 
 from __future__ import annotations
 
 import logging
+import time
 from typing import TYPE_CHECKING
 
 from service.scene import Scene, tile_grid
 from service.scene.limits import Limits
-from service.scene.timeline import scene_at
+from service.scene.shapes import BezierPatches, BSplineSurface, Curve
+from service.scene.timeline import scene_at, shutter_open
 
 from .scene_cache import GeometryCache, SceneCache
 
@@ -39,6 +48,27 @@ def bvh_outcome(r: SceneRenderer) -> str:
     return f"BVH built ({1000 * r.bvh_seconds:.0f} ms)" if r.bvh_built else "BVH reused"
 
 
+# Shapes whose triangles follow the camera (tessellated to a pixel tolerance, ribbons facing the eye:
+# worker/tessellation): a frame with any compiles its geometry again when the camera moves.
+VIEW_DEPENDENT_SHAPES = (BezierPatches, BSplineSurface, Curve)
+
+
+def camera_only(previous: Scene, scene: Scene) -> bool:
+    """Whether ``scene`` (frame k evaluated) renders from ``previous``'s device buffers with only its camera
+    and seed set: everything but the camera, the integrator's seed and the one-frame animation block is equal
+    (pydantic equality, field by field: the unchanged parts of two evaluated frames are mostly the same
+    objects), the shutter is closed in both (an open one evaluates the geometry over the frame), no shape's
+    triangles depend on the view, and the integrator is not photon mapping (its photon passes follow the seed)."""
+    if shutter_open(previous) or shutter_open(scene) or scene.integrator.type == "photon":
+        return False
+    if any(isinstance(shape, VIEW_DEPENDENT_SHAPES) for shape in scene.shapes):
+        return False
+    if previous.integrator.model_copy(update={"seed": scene.integrator.seed}) != scene.integrator:
+        return False
+    same_rest = previous.model_copy(update={"camera": scene.camera, "integrator": scene.integrator, "animation": scene.animation})
+    return same_rest == scene
+
+
 def is_sequence(scene: Scene) -> bool:
     return scene.animation is not None and scene.animation.frame_count() > 1
 
@@ -55,10 +85,12 @@ class FrameRenderers:
         geometry: GeometryCache,
         limits: Limits,
         keep: int = 2,
+        reuse_scene: bool = True,
         **renderer_options,
     ):
         """``renderer_options``: more of SceneRenderer's keywords for every frame (the farm's
-        prepared-BVH store, the preparation reports)."""
+        prepared-BVH store, the preparation reports). ``reuse_scene``: a camera-only frame takes the
+        previous frame's renderer (`camera_only`); False prepares every frame (a fresh reference)."""
         if scene.animation is None:
             raise ValueError("a sequence needs an animation block")
         self.job_id = job_id
@@ -71,6 +103,10 @@ class FrameRenderers:
         self.frames = list(scene.animation.frames())
         self._renderers: SceneCache[SceneRenderer] = SceneCache(keep)
         self.renderer_options = renderer_options
+        self.reuse_scene = reuse_scene
+        self._last: SceneRenderer | None = None  # the frame prepared last (a camera-only frame's source)
+        self.scene_reuses = 0  # frames that reused the previous frame's scene (camera only)
+        self.prepare_seconds = 0.0  # every frame's preparation, summed (reused or not)
 
     def frame_of(self, task_index: int) -> tuple[int, int]:
         """(scene frame number, tile index within the frame) of tile task ``task_index``."""
@@ -83,10 +119,20 @@ class FrameRenderers:
         from .render import SceneRenderer
 
         def build() -> SceneRenderer:
-            r = SceneRenderer(
-                scene_at(self.scene, frame, self.limits), self.assets, self.device, geometry_cache=self.geometry, **self.renderer_options
-            )
-            log.info("job %s frame %d: ready in %.2f s (%s)", self.job_id, frame, r.prepare_seconds, bvh_outcome(r))
+            t0 = time.perf_counter()
+            scene = scene_at(self.scene, frame, self.limits)
+            last = self._last
+            if self.reuse_scene and last is not None and camera_only(last.scene, scene):
+                r = last.with_camera(scene)
+                self.scene_reuses += 1
+                outcome = "scene reused (camera only)"
+            else:
+                r = SceneRenderer(scene, self.assets, self.device, geometry_cache=self.geometry, **self.renderer_options)
+                outcome = bvh_outcome(r)
+            self._last = r
+            seconds = time.perf_counter() - t0  # (with the frame's evaluation)
+            self.prepare_seconds += seconds
+            log.info("job %s frame %d: ready in %.1f ms (%s)", self.job_id, frame, 1000 * seconds, outcome)
             return r
 
         return self._renderers.get(str(frame), build)

@@ -214,6 +214,31 @@ class SceneRenderer:
         self.device.queue.finish()
         self.prepare_seconds = time.perf_counter() - t0
 
+    def with_camera(self, scene: Scene) -> SceneRenderer:
+        """This resident scene rendered as ``scene``, which differs from this renderer's scene only in
+        its camera and its integrator's seed (worker/frame_renderers.py `camera_only` decides, exactly):
+        a sequence frame of a camera-only animation. Every device buffer (geometry, BVH, materials,
+        lights, textures) is shared; only the camera's arguments are made again, with a film, sample
+        buffers and an integrator of its own (the programs come from the device's cache). Its tiles are
+        bit-identical to a fresh ``SceneRenderer(scene)``'s: the same kernels over the same buffers and
+        arguments. ``prepare_seconds``: what this took."""
+        import dataclasses
+
+        from .scene_compile import camera_vectors
+
+        if not self.can_lane:
+            raise ValueError("photon mapping prepares every frame (its photons follow the seed)")
+        t0 = time.perf_counter()
+        other = copy.copy(self)
+        other.scene = scene
+        other.compiled = dataclasses.replace(self.compiled, camera=camera_vectors(scene, None))
+        other.bvh_built = other.bvh_refit = False
+        other.bvh_seconds = 0.0
+        other._tile_resources()
+        other.device.queue.finish()
+        other.prepare_seconds = time.perf_counter() - t0
+        return other
+
     def _tile_resources(self) -> None:
         """What a renderer of tiles owns on its queue: the film, sample buffers and integrator."""
         self.film = TileFilm(self.device, self.scene.film, self.max_tile)
