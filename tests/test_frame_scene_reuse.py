@@ -8,7 +8,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-import pytest
 from geometry_kernels import device
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -77,7 +76,8 @@ def test_a_camera_only_sequence_reuses_the_scene_and_every_frame_is_the_fresh_on
 
 
 def test_a_material_only_sequence_prepares_its_frames_and_equals_the_fresh_ones():
-    tracks = [{"target": "materials.red.reflectance", "interpolation": "linear", "keys": [{"frame": 1, "value": [0.9, 0.1, 0.1]}, {"frame": 3, "value": [0.1, 0.9, 0.1]}]}]
+    keys = [{"frame": 1, "value": [0.9, 0.1, 0.1]}, {"frame": 3, "value": [0.1, 0.9, 0.1]}]
+    tracks = [{"target": "materials.red.reflectance", "interpolation": "linear", "keys": keys}]
     seq, pairs = frames_and_fresh(sequence(tracks, frames=3))
     assert_bit_identical(pairs)
     assert seq.scene_reuses == 0
@@ -85,7 +85,8 @@ def test_a_material_only_sequence_prepares_its_frames_and_equals_the_fresh_ones(
 
 
 def test_a_moving_geometry_sequence_prepares_its_frames_and_equals_the_fresh_ones():
-    tracks = [{"target": "shapes[7].transform", "interpolation": "linear", "keys": [{"frame": 1, "value": {"translate": [0, 0, 0]}}, {"frame": 3, "value": {"translate": [0.2, 0.1, 0]}}]}]
+    keys = [{"frame": 1, "value": {"translate": [0, 0, 0]}}, {"frame": 3, "value": {"translate": [0.2, 0.1, 0]}}]
+    tracks = [{"target": "shapes[7].transform", "interpolation": "linear", "keys": keys}]
     seq, pairs = frames_and_fresh(sequence(tracks, frames=3))
     assert_bit_identical(pairs)
     assert seq.scene_reuses == 0
@@ -112,3 +113,27 @@ def test_camera_only_compares_the_evaluated_scenes_parts():
     assert not camera_only(a, shape)
     photon = b.model_copy(update={"integrator": b.integrator.model_copy(update={"type": "photon"})})
     assert not camera_only(photon, photon)
+
+
+def test_tiles_of_two_frames_that_share_a_scene_interleave_and_still_equal_the_fresh_ones():
+    """A reused frame shares the film and sample buffers with the one before: a worker may render a tile of
+    frame 1 after frame 2's renderer was made (a retried tile), one tile at a time."""
+    from service.imaging.assemble import FilmAccumulator
+    from service.scene import DEFAULT_LIMITS, tile_grid, validate_scene
+    from service.scene.timeline import scene_at
+    from worker.assets import AssetSource
+    from worker.frame_renderers import FrameRenderers
+    from worker.render import SceneRenderer
+    from worker.scene_cache import GeometryCache
+
+    scene = validate_scene(sequence(frames=2))
+    seq = FrameRenderers("job", scene, AssetSource(), device(), GeometryCache(2), DEFAULT_LIMITS)
+    one, two = seq.renderer(1), seq.renderer(2)
+    assert seq.scene_reuses == 1 and two.film is one.film
+    accs = [FilmAccumulator(one.scene.film), FilmAccumulator(two.scene.film)]
+    for tile in tile_grid(one.scene.film):
+        accs[1].add(two.render_tile(tile))
+        accs[0].add(one.render_tile(tile))
+    for k, acc in zip((1, 2), accs, strict=True):
+        fresh = image_of(SceneRenderer(scene_at(scene, k, DEFAULT_LIMITS), AssetSource(), device()))
+        assert np.asarray(acc.image().rgba).tobytes() == fresh.tobytes(), f"frame {k}"

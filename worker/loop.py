@@ -16,7 +16,9 @@ job's scene.
   sequence's frames each get a renderer (`frame_renderers`) whose BVH comes
   from a cache keyed by geometry content, so a camera-only or material-only
   animation builds one BVH per worker (``bvh_builds`` in the heartbeat and
-  the job), and a frame whose shapes moved refits it (``bvh_refits``).
+  the job), and a frame whose shapes moved refits it (``bvh_refits``); a
+  frame that differs from the previous one only in the camera takes its
+  renderer's device buffers whole (``scene_reuses`` in the heartbeat's hash).
 * Uploads finished tiles from a background thread while the next one
   renders (one upload in flight), so the device does not wait on HTTP; up
   to ``upload_batch_tiles`` finished tiles of a job go in one request (a
@@ -217,6 +219,7 @@ class Worker:
         self.samples_rendered = 0
         self.render_seconds = 0.0
         self._still_bvh_builds = 0
+        self.scene_reuses = 0  # sequence frames that took the previous frame's scene (camera only: worker/frame_renderers.py)
 
     # -- process ----------------------------------------------------------------------
     def install_signals(self) -> None:
@@ -380,6 +383,7 @@ class Worker:
             "render_seconds": repr(self.render_seconds),
             "bvh_builds": self.geometry.builds + self._still_bvh_builds,
             "bvh_refits": self.geometry.refits,
+            "scene_reuses": self.scene_reuses,
         }
 
     def _lease_loop(self) -> None:
@@ -739,8 +743,9 @@ class Worker:
     def _frame_renderer(self, frames: FrameRenderers, task: Task):
         """The renderer of the frame a sequence's tile task belongs to (its BVH counted when built)."""
         frame, _ = frames.frame_of(task.tile)
-        before, refits = self.geometry.builds, self.geometry.refits
+        before, refits, reuses = self.geometry.builds, self.geometry.refits, frames.scene_reuses
         renderer = frames.renderer(frame)
+        self.scene_reuses += frames.scene_reuses - reuses
         if self.geometry.builds > before:
             self._count_bvh_build(task.job)
         if self.geometry.refits > refits:

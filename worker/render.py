@@ -218,10 +218,11 @@ class SceneRenderer:
         """This resident scene rendered as ``scene``, which differs from this renderer's scene only in
         its camera and its integrator's seed (worker/frame_renderers.py `camera_only` decides, exactly):
         a sequence frame of a camera-only animation. Every device buffer (geometry, BVH, materials,
-        lights, textures) is shared; only the camera's arguments are made again, with a film, sample
-        buffers and an integrator of its own (the programs come from the device's cache). Its tiles are
-        bit-identical to a fresh ``SceneRenderer(scene)``'s: the same kernels over the same buffers and
-        arguments. ``prepare_seconds``: what this took."""
+        lights, textures) is shared, and so are the film and sample buffers (the film settings are equal;
+        a worker renders one tile at a time: a renderer's tiles never overlap the other's); only the
+        integrator is made again, over the new camera's arguments and seed (its program from the device's
+        cache). Its tiles are bit-identical to a fresh ``SceneRenderer(scene)``'s: the same kernels over
+        the same buffers and arguments. ``prepare_seconds``: what this took."""
         import dataclasses
 
         from .scene_compile import camera_vectors
@@ -234,7 +235,15 @@ class SceneRenderer:
         other.compiled = dataclasses.replace(self.compiled, camera=camera_vectors(scene, None))
         other.bvh_built = other.bvh_refit = False
         other.bvh_seconds = 0.0
-        other._tile_resources()
+        other.integrator = make_integrator(
+            other.device,
+            scene,
+            other.compiled,
+            other.device_geometry.kernel_args,
+            other.scene_buffers.kernel_args,
+            other.assets,
+            bounds=other.geometry.bounds,
+        )
         other.device.queue.finish()
         other.prepare_seconds = time.perf_counter() - t0
         return other
