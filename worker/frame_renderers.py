@@ -5,8 +5,8 @@ tiles per frame: `service.protocol.frames`). The worker evaluates frame k
 itself (``scene_at(scene, k)``, the one evaluation every still path uses), so
 the farm's frame k is the in-process still render of that scene. Each
 frame's renderer takes its BVH from the worker's `GeometryCache`: a frame
-whose geometry did not move (camera-only or material-only animation) builds
-none; only the scene buffers (camera, materials, lights) are uploaded again. A
+whose geometry did not move (a material- or light-only animation) builds
+none; only the scene buffers (materials, lights) are uploaded again. A
 frame whose shapes moved refits the resident tree of the same primitives
 (worker/resident_geometry.py), or builds one when the refit tree would be too
 slow to trace or the primitives changed.
