@@ -195,6 +195,12 @@ def chords_clear(cameras: list[Camera]) -> np.ndarray:
         np.array([c.target for c in cameras]),
         np.array([c.up for c in cameras]),
     )
+    return chords_clear_arrays(eye, target, up)
+
+
+def chords_clear_arrays(eye: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """`chords_clear` of the keys whose eyes, targets and up hints are the rows of these (K, 3) float64 arrays (every
+    operation row by row: the keys of many frames in one array give each chord the same answer)."""
     g, h = target - eye, up.astype(np.float64)
 
     def angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -243,3 +249,120 @@ def camera_sweep_problem(c0: Camera, c1: Camera) -> str | None:
         if np.linalg.norm(np.cross(g, h)) < 1e-6 * np.linalg.norm(g) * np.linalg.norm(h):
             return "the camera's viewing direction passes through its up vector while the shutter is open"
     return None
+
+
+# -- the contract over a whole sequence: every frame's keys at once ------------------------------------------
+# the camera fields whose tracks the sequence check evaluates as arrays (the others: `camera_keys` per frame)
+_ARRAY_FIELDS = ("eye", "target", "up")
+# how clearly a key must pass the camera model's own thresholds to be taken as valid without it (the norms here
+# are the same operations row by row, which may round by an ulp otherwise)
+_MARGIN = 1.0 + 1e-6
+
+
+def frames_to_check(scene: Scene, frames: list[int], limits: Limits = DEFAULT_LIMITS) -> set[int] | None:
+    """The frames (of ``frames``) whose camera keys `camera_keys` must check, or None: all of them. Every other
+    frame's keys are surely accepted by it: the same probes, K and keys, evaluated for all frames at once (the
+    camera tracks once over every frame's probe times, then over every frame's key times), each key clearly past
+    the camera model's checks (finite, within max_coordinate, the eye off its target, the up hint non-zero and off
+    the gaze) and each chord clear by `chords_clear`. So `camera_keys` runs only at the frames that may be refused
+    (and at those where the bounds here do not decide), and the sequence's decisions and messages are those of
+    `camera_keys` at every frame. None where the camera's tracks set fields other than eye, target and up, or
+    its focus follows ``focus_on`` (the keys' other inputs then vary): every frame is checked by `camera_keys`."""
+    from .timeline import track_array
+
+    shutter = scene.camera.shutter
+    animation = scene.animation
+    if shutter is None or shutter.close <= shutter.open or animation is None or not animation.tracks:
+        return set()
+    tracks = _camera_tracks(scene)
+    if not tracks:
+        return set()
+    cam = scene.camera
+    if any(field not in _ARRAY_FIELDS for _, field in tracks) or (cam.type == "thin_lens" and cam.focus_on is not None):
+        return None
+    ks = np.asarray(frames, np.int64)
+    span = shutter.close - shutter.open
+
+    def fields_at(u: np.ndarray) -> dict[str, np.ndarray]:
+        """eye, target, up, (len(frames), len(u), 3), at the fractions u of every frame's shutter."""
+        ts = (ks[:, None].astype(np.float64) + shutter.open) + u[None, :] * span
+        out = {name: np.broadcast_to(np.asarray(getattr(cam, name), np.float64), (*ts.shape, 3)) for name in _ARRAY_FIELDS}
+        for track, field in tracks:
+            out[field] = track_array(track, ts.ravel()).reshape(*ts.shape, 3)
+        return out
+
+    aspect = scene.film.width / scene.film.height
+    probe = fields_at(np.linspace(0.0, 1.0, PROBE_INTERVALS + 1))
+    rows = np.empty((len(ks), PROBE_INTERVALS + 1, 3, 4))
+    rows[...] = camera_inputs(cam, aspect)  # view, aperture and focus: the camera's own, fixed
+    rows[..., 0, :3], rows[..., 1, :3], rows[..., 2, :3] = probe["eye"], probe["target"], probe["up"]
+    still = (rows == rows[:, :1]).all(axis=(1, 2, 3))
+    steps, decided = camera_steps_rows(scene, np.nan_to_num(rows, nan=0.0, posinf=0.0, neginf=0.0))
+    check = set(ks[~still & ~decided].tolist())
+    moving = ~still & decided
+    for k in np.unique(steps[moving]):
+        which = np.flatnonzero(moving & (steps == k))
+        keys = fields_at(np.linspace(0.0, 1.0, int(k)))
+        eye, target, up = (keys[name][which] for name in _ARRAY_FIELDS)
+        good = _keys_clear(eye, target, up, limits).all(axis=1)
+        n = len(which) * int(k)
+        chords = chords_clear_arrays(eye.reshape(n, 3), target.reshape(n, 3), up.reshape(n, 3))
+        chords = np.append(chords, True).reshape(len(which), int(k))[:, :-1]  # (the chords across two frames: dropped)
+        good &= chords.all(axis=1)
+        check.update(ks[which[~good]].tolist())
+    return check
+
+
+def _keys_clear(eye: np.ndarray, target: np.ndarray, up: np.ndarray, limits: Limits) -> np.ndarray:
+    """(..., ) bool: the keys (eye, target, up: (..., 3)) that the camera model surely accepts (its other fields
+    being the scene's camera's, valid), by its checks with a margin (`_MARGIN`)."""
+    with np.errstate(all="ignore"):
+        ok = np.ones(eye.shape[:-1], bool)
+        for v in (eye, target, up):
+            ok &= (np.isfinite(v) & (np.abs(v) <= limits.max_coordinate)).all(axis=-1)
+        g = target - eye
+        gn, hn = np.sqrt((g * g).sum(-1)), np.sqrt((up * up).sum(-1))
+        cross = np.stack(
+            [
+                g[..., 1] * up[..., 2] - g[..., 2] * up[..., 1],
+                g[..., 2] * up[..., 0] - g[..., 0] * up[..., 2],
+                g[..., 0] * up[..., 1] - g[..., 1] * up[..., 0],
+            ],
+            -1,
+        )
+        cn = np.sqrt((cross * cross).sum(-1))
+        return ok & (gn >= 1e-9 * _MARGIN) & (hn >= 1e-9 * _MARGIN) & (cn >= 1e-9 * _MARGIN * gn * hn)
+
+
+def camera_steps_rows(scene: Scene, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`camera_steps` of many frames at once: ``rows`` (frames, PROBE_INTERVALS + 1, 3, 4), each frame's probes'
+    inputs; (K per frame, whether it is decided: False where a bound is not finite, for `camera_steps` to
+    decide). The same operations as `camera_steps`, row by row, so the same K."""
+    frames = len(rows)
+    shutter = scene.camera.shutter
+    if shutter is not None and shutter.steps:
+        return np.full(frames, int(shutter.steps)), np.ones(frames, bool)
+
+    def bend(x: np.ndarray) -> np.ndarray:
+        d2 = (x[:, 2:] - 2 * x[:, 1:-1] + x[:, :-2]) * PROBE_INTERVALS**2
+        return (np.linalg.norm(d2, axis=-1) if d2.ndim > 2 else np.abs(d2)).max(axis=1)
+
+    eye, view, target, aperture = rows[..., 0, :3], rows[..., 0, 3], rows[..., 1, :3], rows[..., 1, 3]
+    hint, focus = rows[..., 2, :3], rows[..., 2, 3]
+    tiny = 1e-12
+    with np.errstate(all="ignore"):
+        distance = np.maximum(np.linalg.norm(target - eye, axis=-1).min(axis=1), tiny)
+        angles = [
+            bend(target - eye) / distance,
+            bend(eye) / distance,
+            bend(hint) / np.maximum(np.linalg.norm(hint, axis=-1).min(axis=1), tiny),
+            bend(view) / (np.maximum(view.min(axis=1), tiny) if scene.camera.type == "orthographic" else 1.0),
+        ]
+        lens = focus.min(axis=1) > 0
+        nearest = np.where(lens, focus.min(axis=1), 1.0)
+        angles += [np.where(lens, bend(focus) / nearest, 0.0), np.where(lens, bend(aperture) / nearest, 0.0)]
+        need = np.stack(angles).max(axis=0)
+        decided = np.isfinite(need) & np.isfinite(np.stack(angles)).all(axis=0)
+        need = np.where(decided, need, 0.0)
+        k = np.where(need > 0, np.ceil(np.sqrt(need / (8 * CHORD_TOLERANCE)) - 1e-9) + 1, 2)
+    return np.clip(k, 2, AUTO_MAX_STEPS).astype(np.int64), decided

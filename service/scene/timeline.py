@@ -183,22 +183,33 @@ def _transform_parts(key: TransformKey) -> tuple[np.ndarray, np.ndarray, np.ndar
     return translate, rotate, np.diag(key.scale if key.scale is not None else (1.0, 1.0, 1.0)).astype(np.float64)
 
 
-def track_values(track: Track, ts) -> list[Any]:
-    """The track's values at the times ``ts`` (frames): floats, tuples of floats, or transform steps."""
+def track_array(track: Track, ts) -> np.ndarray:
+    """A number or vector track's values at the times ``ts`` (frames), (len(ts), its length) float64: those of
+    `track_values`, bit for bit (it converts these rows), for the checks that take many times at once."""
     times = track.times()
     ts = np.atleast_1d(np.asarray(ts, dtype=np.float64))
     kind = track.keys[0].kind()
+    assert kind != "transform"
     tangents: dict[str, Any] = {}
-    if track.interpolation == "hermite" and kind != "transform":
+    if track.interpolation == "hermite":
         shape = (lambda v: [v]) if kind == "number" else (lambda v: v)
         tangents = {
             "in_tangents": [shape(k.in_tangent) for k in track.keys],
             "out_tangents": [shape(k.out_tangent) for k in track.keys],
         }
+    values = [[k.value] for k in track.keys] if kind == "number" else [k.value for k in track.keys]
+    return interpolate(track.interpolation, times, values, ts, **tangents)
+
+
+def track_values(track: Track, ts) -> list[Any]:
+    """The track's values at the times ``ts`` (frames): floats, tuples of floats, or transform steps."""
+    times = track.times()
+    ts = np.atleast_1d(np.asarray(ts, dtype=np.float64))
+    kind = track.keys[0].kind()
     if kind == "number":
-        return [float(v[0]) for v in interpolate(track.interpolation, times, [[k.value] for k in track.keys], ts, **tangents)]
+        return [float(v[0]) for v in track_array(track, ts)]
     if kind == "vector":
-        return [tuple(float(c) for c in v) for v in interpolate(track.interpolation, times, [k.value for k in track.keys], ts, **tangents)]
+        return [tuple(float(c) for c in v) for v in track_array(track, ts)]
     if track.interpolation == "hermite":
         return _hermite_transforms(track, times, ts)
     parts = [_transform_parts(k.value) for k in track.keys]  # type: ignore[arg-type]
@@ -571,7 +582,7 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     chords pass through no degenerate one (refused by camera.shutter, naming the frame); of the shapes that move
     while the shutter is open, spheres and ellipsoids, disks and triangle shapes (meshes, rectangles, quads, boxes,
     tessellated shapes), not emitters: those are refused by their field, at the first frame where they move."""
-    from .shutter_keys import camera_keys  # it reads the tracks through this module
+    from .shutter_keys import camera_keys, frames_to_check  # it reads the tracks through this module
 
     if not shutter_open(scene):
         return []
@@ -589,9 +600,11 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     # every track once at all the shutters' ends (`scenes_at_times`), each end's objects validated
     ends = np.array([[f + shutter.open, f + shutter.close] for f in frames], np.float64).ravel()
     scenes = scenes_at_times(scene, ends, limits)
+    # the frames whose camera keys may be refused, found for all frames at once; only those take camera_keys
+    check = frames_to_check(scene, frames, limits)
     for frame in frames:
-        keys = camera_keys(scene, frame, limits)
-        if keys.problem:
+        keys = camera_keys(scene, frame, limits) if check is None or frame in check else None
+        if keys is not None and keys.problem:
             return [f"camera.shutter: at frame {frame} {keys.problem}"]
         a, b = next(scenes), next(scenes)
         for i, (s0, s1) in enumerate(zip(a.shapes, b.shapes, strict=True)):

@@ -1,0 +1,137 @@
+"""The contract's camera check over a whole sequence (service/scene/shutter_keys.py: frames_to_check, used by
+timeline.shutter_problems): every frame's probes, K and keys evaluated at once, `camera_keys` run only at the
+frames that may be refused. The decisions and messages are those of `camera_keys` at every frame (the check
+before it), on varied scenes with refusals; K per frame is `camera_steps`'; the number and vector tracks' arrays
+are `track_values`' bit for bit.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from service.scene import Scene
+from service.scene.animation import Shutter
+from service.scene import shutter_keys
+from service.scene.shutter_keys import PROBE_INTERVALS, camera_inputs, camera_keys, camera_steps, camera_steps_rows, frames_to_check
+from service.scene.timeline import shutter_problems, track_array, track_values
+from tests.test_camera_keys_contract import through_the_eye
+from tests.test_camera_motion_steps import panning
+
+MODES = ("step", "linear", "cubic", "catmull_rom", "hermite")
+
+
+def scene_of(rng: np.random.Generator, frames: int, mode: str, steps: int | None, fields=("target",), degenerate: bool = False) -> Scene:
+    """A panning scene whose camera ``fields`` follow random keys under ``mode``, validated without its shutter and
+    then given one (so that the contract has not run on it: refused ones too); ``degenerate``: one target key on
+    the eye (the keys around it pass through it)."""
+    d = panning(2)
+    shutter: dict = {"open": float(rng.uniform(-0.6, 0.0)), "close": float(rng.uniform(0.1, 0.7))}
+    if steps is not None:
+        shutter["steps"] = steps
+    tracks = []
+    for field in fields:
+        base = {"eye": (0.0, 0.0, 0.0), "target": (0.0, 0.0, -4.0), "up": (0.0, 1.0, 0.0)}[field]
+        keys = []
+        for f in range(1, frames + 1, 2):
+            v = np.asarray(base) + rng.normal(0.0, 1.5 if field == "target" else 0.3, 3)
+            key: dict = {"frame": f, "value": [float(c) for c in v]}
+            if mode == "hermite":
+                key["in_tangent"] = key["out_tangent"] = [float(c) for c in rng.normal(0.0, 1.0, 3)]
+            keys.append(key)
+        if degenerate and field == "target":
+            keys.insert(len(keys) // 2, {**keys[len(keys) // 2], "frame": keys[len(keys) // 2]["frame"] - 0.5, "value": [0.0, 0.0, 0.0]})
+        tracks.append({"target": f"camera.{field}", "interpolation": mode, "keys": keys})
+    d["animation"] = {"start": 1, "end": frames, "tracks": tracks}
+    d["camera"].pop("shutter", None)
+    scene = Scene.model_validate(d)
+    camera = scene.camera.model_copy(update={"shutter": Shutter.model_validate(shutter)})
+    return scene.model_copy(update={"camera": camera})
+
+
+def every_frame(scene: Scene, monkeypatch) -> list[str]:
+    """shutter_problems as it was: `camera_keys` at every frame."""
+    with monkeypatch.context() as m:
+        m.setattr(shutter_keys, "frames_to_check", lambda *a, **k: None)
+        return shutter_problems(scene)
+
+
+CASES = [
+    (mode, steps, fields, degenerate)
+    for mode in MODES
+    for steps, fields, degenerate in ((None, ("target",), False), (None, ("eye", "target", "up"), False), (2, ("target",), False), (None, ("target",), True), (5, ("eye", "target"), True))
+]
+
+
+@pytest.mark.parametrize("mode,steps,fields,degenerate", CASES)
+def test_the_sequence_check_decides_as_camera_keys_at_every_frame(mode, steps, fields, degenerate, monkeypatch):
+    rng = np.random.default_rng(hash((mode, steps, fields, degenerate)) % 2**32)
+    scene = scene_of(rng, 24, mode, steps, fields, degenerate)
+    frames = scene.animation.frames()
+    assert shutter_problems(scene) == every_frame(scene, monkeypatch)
+    check = frames_to_check(scene, frames)
+    assert check is not None
+    for frame in frames:  # a frame left out is one camera_keys accepts
+        if frame not in check:
+            assert camera_keys(scene, frame).problem is None
+    # K per frame as camera_steps gives it, from the same probes
+    aspect = scene.film.width / scene.film.height
+    u = np.linspace(0.0, 1.0, PROBE_INTERVALS + 1)
+    rows = []
+    for frame in frames:
+        probes, _ = shutter_keys.cameras_at(scene, u, frame, check=False)
+        with np.errstate(all="ignore"):
+            rows.append(np.nan_to_num(np.stack([camera_inputs(c, aspect) for c in probes]), nan=0.0, posinf=0.0, neginf=0.0))
+    ks, decided = camera_steps_rows(scene, np.stack(rows))
+    assert decided.all()
+    assert ks.tolist() == [camera_steps(scene, r) for r in rows]
+
+
+def unchecked(d: dict) -> Scene:
+    """The scene ``d`` validated without its shutter, then given it (the contract not run)."""
+    shutter = d["camera"].pop("shutter")
+    scene = Scene.model_validate(d)
+    return scene.model_copy(update={"camera": scene.camera.model_copy(update={"shutter": Shutter.model_validate(shutter)})})
+
+
+@pytest.mark.parametrize("case", ["through_the_eye", "half_turn_two_keys", "half_turn"])
+def test_refusals_are_found_and_named_as_before(case, monkeypatch):
+    """A key on the eye (through_the_eye), a chord through it (a half-turn pan with two keys): refused with the
+    same message, naming the frame; the half turn with its default keys is accepted by both."""
+    d = through_the_eye(5) if case == "through_the_eye" else panning(2, degrees=180, steps=2 if case == "half_turn_two_keys" else None)
+    scene = unchecked(d)
+    got = shutter_problems(scene)
+    assert got == every_frame(scene, monkeypatch)
+    assert bool(got) == (case != "half_turn")
+    assert not got or got[0].startswith("camera.shutter: at frame 2 ")
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_track_array_is_track_values(mode):
+    rng = np.random.default_rng(3)
+    keys = [{"frame": f, "value": [float(c) for c in rng.normal(size=3)], "in_tangent": [0.5, 0.0, 1.0], "out_tangent": [0.5, 0.0, 1.0]} for f in (1, 3, 4, 8)]
+    if mode != "hermite":
+        for k in keys:
+            del k["in_tangent"], k["out_tangent"]
+    d = panning(2)
+    d["animation"] = {"start": 1, "end": 8, "tracks": [{"target": "camera.target", "interpolation": mode, "keys": keys}]}
+    track = Scene.model_validate(d).animation.tracks[0]
+    ts = rng.uniform(0.0, 9.0, 200)
+    assert [tuple(float(c) for c in row) for row in track_array(track, ts)] == track_values(track, ts)
+
+
+def test_a_long_camera_sequence_is_checked_quickly(monkeypatch):
+    """2000 frames of a moving camera (catmull_rom keys every frame): the whole-sequence check against camera_keys
+    at every frame (measured here: ~0.2 s against ~10 s)."""
+    d = panning(2)
+    end = 2000
+    keys = [{"frame": f, "value": [float(i % 7), 0.0, -4.0 + (i % 3)]} for i, f in enumerate(range(1, end + 1))]
+    d["animation"] = {"start": 1, "end": end, "tracks": [{"target": "camera.target", "interpolation": "catmull_rom", "keys": keys}]}
+    scene = unchecked(d)
+    t = time.perf_counter()
+    assert shutter_problems(scene) == []
+    fast = time.perf_counter() - t
+    assert frames_to_check(scene, scene.animation.frames()) == set()
+    assert fast < 3.0, fast
