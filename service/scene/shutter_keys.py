@@ -313,6 +313,22 @@ def frames_to_check(scene: Scene, frames: list[int], limits: Limits = DEFAULT_LI
     return check
 
 
+def ends_clear(scene: Scene, ts: np.ndarray, limits: Limits = DEFAULT_LIMITS) -> np.ndarray:
+    """(len(ts),) bool: the times (the shutters' ends) at which the camera from its tracks is surely accepted by its
+    model (`_keys_clear`), so that the ends' scenes need not validate it again (timeline.scenes_at_times); all False
+    where the camera's tracks set other fields than eye, target and up, or it focuses on ``focus_on``."""
+    tracks = _camera_tracks(scene) if scene.animation is not None else []
+    cam = scene.camera
+    if any(field not in _ARRAY_FIELDS for _, field in tracks) or (cam.type == "thin_lens" and cam.focus_on is not None):
+        return np.zeros(len(ts), bool)
+    from .timeline import track_array
+
+    fields = {name: np.broadcast_to(np.asarray(getattr(cam, name), np.float64), (len(ts), 3)) for name in _ARRAY_FIELDS}
+    for track, field in tracks:
+        fields[field] = track_array(track, ts)
+    return _keys_clear(fields["eye"], fields["target"], fields["up"], limits)
+
+
 def _keys_clear(eye: np.ndarray, target: np.ndarray, up: np.ndarray, limits: Limits) -> np.ndarray:
     """(..., ) bool: the keys (eye, target, up: (..., 3)) that the camera model surely accepts (its other fields
     being the scene's camera's, valid), by its checks with a margin (`_MARGIN`)."""

@@ -411,14 +411,21 @@ def _field_problems(scene: Scene, targets: list[Target], values: list[Any], t: f
 
 
 def _checked_updates(
-    scene: Scene, targets: list[Target], values: list[Any], t: float, limits: Limits, skip: dict[tuple, dict[str, Any]] | None = None
+    scene: Scene,
+    targets: list[Target],
+    values: list[Any],
+    t: float,
+    limits: Limits,
+    skip: dict[tuple, dict[str, Any]] | None = None,
+    trusted: tuple | None = None,
 ) -> tuple[dict[tuple, BaseModel], list[str]]:
     """({owner: the object with its new fields}, []) or ({}, the messages naming the tracks whose values are refused).
 
     Each owner is validated whole by its model (which checks its fields' types as
     well); only when that fails are the fields checked one by one, to name the
     track at fault. Owners whose fields equal those in ``skip`` (the previous
-    frame's, already checked) are not validated again.
+    frame's, already checked) are not validated again; the owner ``trusted`` (its new fields known to be valid:
+    the camera at a shutter's end that `shutter_keys.ends_clear` passed) takes them without validation.
     """
     updates = _frame_updates(scene, targets, values)
     objects: dict[tuple, BaseModel] = {}
@@ -427,6 +434,9 @@ def _checked_updates(
         if skip is not None and skip.get(owner) == fields:
             continue
         obj = _walk(scene, owner)
+        if owner == trusted:
+            objects[owner] = obj.model_copy(update=fields)
+            continue
         try:
             if getattr(obj, "type", None) == "mesh":  # checked by the fields' types (see `_revalidated`)
                 fields = {f: _field_adapter(type(obj), f).validate_python(v, context={"limits": limits}) for f, v in fields.items()}
@@ -475,10 +485,15 @@ def check_animation(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]:
         return errors
     frames = np.array(animation.frames(), dtype=np.float64)
     values = [track_values(track, frames) for track in animation.tracks]
+    from .shutter_keys import ends_clear  # (it reads the tracks through this module)
+
+    # the frames whose camera surely passes its model (array math over all frames): not validated one by one
+    camera_valid = ends_clear(scene, frames, limits)
     previous: dict[tuple, dict[str, Any]] | None = None
     for j, t in enumerate(frames):
         now = [v[j] for v in values]
-        _, problems = _checked_updates(scene, targets, now, float(t), limits, skip=previous)
+        trusted = ("camera",) if camera_valid[j] else None
+        _, problems = _checked_updates(scene, targets, now, float(t), limits, skip=previous, trusted=trusted)
         if problems:
             return problems  # the first frame that fails: one frame's messages say what to fix
         previous = _frame_updates(scene, targets, now)
@@ -539,9 +554,10 @@ def shutter_open(scene: Scene) -> bool:
     return shutter is not None and shutter.close > shutter.open
 
 
-def _scene_with_values(scene: Scene, targets: list[Target], values: list[Any], t: float, limits: Limits) -> Scene:
-    """The scene with the tracks' ``values`` (at time ``t``) in place, each changed object validated (`SceneError`)."""
-    objects, problems = _checked_updates(scene, targets, values, t, limits)
+def _scene_with_values(scene: Scene, targets: list[Target], values: list[Any], t: float, limits: Limits, trusted: tuple | None = None) -> Scene:
+    """The scene with the tracks' ``values`` (at time ``t``) in place, each changed object validated (`SceneError`;
+    but the owner ``trusted``, `_checked_updates`)."""
+    objects, problems = _checked_updates(scene, targets, values, t, limits, trusted=trusted)
     if problems:
         raise SceneError(problems)
     return _with_objects(scene, objects, limits)
@@ -559,10 +575,12 @@ def scene_at_time(scene: Scene, t: float, limits: Limits = DEFAULT_LIMITS) -> Sc
     return _scene_with_values(scene, targets, [track_value(track, t) for track in animation.tracks], t, limits)
 
 
-def scenes_at_times(scene: Scene, ts, limits: Limits = DEFAULT_LIMITS) -> Iterator[Scene]:
+def scenes_at_times(scene: Scene, ts, limits: Limits = DEFAULT_LIMITS, camera_valid=None) -> Iterator[Scene]:
     """`scene_at_time` at each of the times ``ts``, the same scenes bit for bit (`track_values` does the same
     operations per time), with every track evaluated once for all of them rather than once per time. Each scene is
-    built (its changed objects validated) only when it is asked for, so that the first problem stops the rest."""
+    built (its changed objects validated) only when it is asked for, so that the first problem stops the rest.
+    ``camera_valid``: (len(ts),) bool, the times whose camera is known to be valid (`shutter_keys.ends_clear`): its
+    model is not run again there (what the scene holds is the same)."""
     animation = scene.animation
     ts = np.atleast_1d(np.asarray(ts, np.float64))
     if animation is None or not animation.tracks:
@@ -573,7 +591,8 @@ def scenes_at_times(scene: Scene, ts, limits: Limits = DEFAULT_LIMITS) -> Iterat
         raise SceneError(errors)
     values = tracks_values(animation.tracks, ts)
     for j, t in enumerate(ts):
-        yield _scene_with_values(scene, targets, [v[j] for v in values], float(t), limits)
+        trusted = ("camera",) if camera_valid is not None and camera_valid[j] else None
+        yield _scene_with_values(scene, targets, [v[j] for v in values], float(t), limits, trusted)
 
 
 def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]:
@@ -582,7 +601,7 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     chords pass through no degenerate one (refused by camera.shutter, naming the frame); of the shapes that move
     while the shutter is open, spheres and ellipsoids, disks and triangle shapes (meshes, rectangles, quads, boxes,
     tessellated shapes), not emitters: those are refused by their field, at the first frame where they move."""
-    from .shutter_keys import camera_keys, frames_to_check  # it reads the tracks through this module
+    from .shutter_keys import camera_keys, ends_clear, frames_to_check  # it reads the tracks through this module
 
     if not shutter_open(scene):
         return []
@@ -599,7 +618,7 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     frames = animation.frames()
     # every track once at all the shutters' ends (`scenes_at_times`), each end's objects validated
     ends = np.array([[f + shutter.open, f + shutter.close] for f in frames], np.float64).ravel()
-    scenes = scenes_at_times(scene, ends, limits)
+    scenes = scenes_at_times(scene, ends, limits, camera_valid=ends_clear(scene, ends, limits))
     # the frames whose camera keys may be refused, found for all frames at once; only those take camera_keys
     check = frames_to_check(scene, frames, limits)
     for frame in frames:
@@ -608,7 +627,7 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
             return [f"camera.shutter: at frame {frame} {keys.problem}"]
         a, b = next(scenes), next(scenes)
         for i, (s0, s1) in enumerate(zip(a.shapes, b.shapes, strict=True)):
-            if np.array_equal(s0.matrix(), s1.matrix()):
+            if s0 is s1 or np.array_equal(s0.matrix(), s1.matrix()):  # (a shape no track moves: the same object)
                 continue
             what = motion_problem(s0, s1)
             if what:
