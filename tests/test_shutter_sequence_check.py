@@ -13,10 +13,11 @@ import numpy as np
 import pytest
 
 from service.scene import Scene
-from service.scene.animation import Shutter
+from service.scene.animation import Animation, Shutter
 from service.scene import shutter_keys
 from service.scene.shutter_keys import PROBE_INTERVALS, camera_inputs, camera_keys, camera_steps, camera_steps_rows, frames_to_check
-from service.scene.timeline import shutter_problems, track_array, track_values
+from service.scene.limits import DEFAULT_LIMITS, Limits
+from service.scene.timeline import check_animation, shutter_problems, track_array, track_values
 from tests.test_camera_keys_contract import through_the_eye
 from tests.test_camera_motion_steps import panning
 
@@ -51,11 +52,20 @@ def scene_of(rng: np.random.Generator, frames: int, mode: str, steps: int | None
     return scene.model_copy(update={"camera": camera})
 
 
-def every_frame(scene: Scene, monkeypatch) -> list[str]:
-    """shutter_problems as it was: `camera_keys` at every frame."""
+def every_frame(scene: Scene, monkeypatch, limits: Limits = DEFAULT_LIMITS) -> list[str]:
+    """shutter_problems as it was: `camera_keys` at every frame, the camera validated by its model at every end."""
     with monkeypatch.context() as m:
         m.setattr(shutter_keys, "frames_to_check", lambda *a, **k: None)
-        return shutter_problems(scene)
+        m.setattr(shutter_keys, "ends_clear", lambda scene, ts, limits=None: np.zeros(len(ts), bool))
+        return shutter_problems(scene, limits)
+
+
+def every_frame_animation(scene: Scene, monkeypatch, limits: Limits) -> list[str]:
+    """check_animation as it was: the camera validated by its model at every frame (and `every_frame`)."""
+    with monkeypatch.context() as m:
+        m.setattr(shutter_keys, "frames_to_check", lambda *a, **k: None)
+        m.setattr(shutter_keys, "ends_clear", lambda scene, ts, limits=None: np.zeros(len(ts), bool))
+        return check_animation(scene, limits)
 
 
 CASES = [
@@ -104,8 +114,37 @@ def test_refusals_are_found_and_named_as_before(case, monkeypatch):
     scene = unchecked(d)
     got = shutter_problems(scene)
     assert got == every_frame(scene, monkeypatch)
+    assert check_animation(scene) == got
     assert bool(got) == (case != "half_turn")
     assert not got or got[0].startswith("camera.shutter: at frame 2 ")
+
+
+@pytest.mark.parametrize(
+    "field,value,max_coordinate",
+    [
+        ("target", [0.0, 0.0, 0.0], 100),  # the eye on its target at frame 5
+        ("target", [0.0, 3.0, 0.0], 100),  # the gaze along the up hint
+        ("up", [0.0, 0.0, 0.0], 100),  # no up hint
+        ("target", [0.0, 0.0, -60.0], 50),  # beyond max_coordinate
+        ("eye", [0.0, 0.0, -2e-10], 100),  # the eye moving about the origin, the target at -4: valid
+    ],
+)
+def test_a_frame_s_camera_is_refused_as_before(field, value, max_coordinate, monkeypatch):
+    """check_animation's frames (the camera taken without its model where it is clearly valid, `ends_clear`):
+    a camera refused at frame 5 gets the same message as the model's, and a valid one passes."""
+    d = panning(2)
+    keys = [{"frame": f, "value": value if f == 5 else [float(np.sin(f)) * 0.5, 0.1 * f, -4.0 if field != "up" else 0.0]} for f in range(1, 10)]
+    if field == "up":
+        keys = [{"frame": f, "value": value if f == 5 else [0.1 * f, 1.0, 0.0]} for f in range(1, 10)]
+    animation = {"start": 1, "end": 9, "tracks": [{"target": f"camera.{field}", "interpolation": "catmull_rom", "keys": keys}]}
+    d.pop("animation", None)
+    limits = Limits(max_coordinate=max_coordinate)
+    scene = unchecked(d)
+    scene = scene.model_copy(update={"animation": Animation.model_validate(animation)})
+    got = check_animation(scene, limits)
+    assert got == every_frame_animation(scene, monkeypatch, limits)
+    assert bool(got) == (field != "eye"), got
+    assert not got or "at frame 5" in got[0]
 
 
 @pytest.mark.parametrize("mode", MODES)
