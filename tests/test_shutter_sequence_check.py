@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from service.scene import Scene
+from service.scene import Scene, SceneError
 from service.scene.animation import Animation, Shutter
 from service.scene import shutter_keys
 from service.scene.shutter_keys import PROBE_INTERVALS, camera_inputs, camera_keys, camera_steps, camera_steps_rows, frames_to_check
@@ -174,3 +174,61 @@ def test_a_long_camera_sequence_is_checked_quickly(monkeypatch):
     fast = time.perf_counter() - t
     assert frames_to_check(scene, scene.animation.frames()) == set()
     assert fast < 3.0, fast
+
+
+def moving_shapes(rng: np.random.Generator, flatten: str | None, max_coordinate: float = 1e6) -> Scene:
+    """Disks and spheres on random scale / rotate / translate tracks (linear and catmull_rom) over 6 frames, the
+    shutter [0, 0.5]; ``flatten``: one shape ("disk", "sphere") whose scale passes through 0 at frame 2.5 (the
+    close of frame 2's shutter), or "far": one translated beyond ``max_coordinate`` there."""
+    d = panning(2)
+    d.pop("animation", None)
+    shapes, tracks = [], []
+    for n in range(8):
+        kind = ("disk", "sphere")[n % 2]
+        shapes.append({"type": kind, "radius": 0.3, "center": [0.0, 0.0, -3.0]})
+        keys = []
+        for f in range(1, 7):
+            keys.append({"frame": f, "value": {"translate": [float(c) for c in rng.normal(0, 0.5, 3)], "rotate": [float(c) for c in rng.normal(size=4)], "scale": [float(c) for c in rng.uniform(0.5, 2, 3)]}})
+        if n < 2 and flatten == kind:
+            keys[1]["value"]["scale"], keys[2]["value"]["scale"] = [1.0, 1.0, 1.0], [1.0, -1.0, 1.0]
+        if n == 0 and flatten == "far":
+            keys[1]["value"]["translate"], keys[2]["value"]["translate"] = [0.0, 0.0, 0.0], [0.0, 0.0, 4.0 * max_coordinate]
+        interpolation = "linear" if flatten or n % 3 else "catmull_rom"
+        tracks.append({"target": f"shapes[{len(d['shapes']) + n}].transform", "interpolation": interpolation, "keys": keys})
+    d["shapes"] = d["shapes"] + shapes
+    d["camera"]["shutter"] = {"open": 0.0, "close": 0.5}
+    scene = unchecked(d)
+    return scene.model_copy(update={"animation": Animation.model_validate({"start": 1, "end": 6, "tracks": tracks})})
+
+
+def outcome(check) -> list[str]:
+    """The messages of a contract check: returned, or raised as a SceneError (the ends' own validation)."""
+    try:
+        return check()
+    except SceneError as e:
+        return ["raised", *e.messages]
+
+
+@pytest.mark.parametrize("flatten", [None, "disk", "sphere", "far"])
+def test_moving_shapes_ends_decide_as_their_models(flatten, monkeypatch):
+    """The shutters' ends: a moving disk or sphere taken without its model where array math shows it valid
+    (timeline._trusted_owners): the same decisions and messages as validating every one, and the same scenes."""
+    from service.scene import timeline
+
+    limits = Limits(max_coordinate=1000)
+    scene = moving_shapes(np.random.default_rng(7), flatten, 1000)
+    got = outcome(lambda: timeline.shutter_problems(scene, limits))
+    with monkeypatch.context() as m:
+        m.setattr(timeline, "_trusted_owners", lambda scene, targets, values, ts, limits: [set() for _ in ts])
+        assert got == outcome(lambda: timeline.shutter_problems(scene, limits))
+    assert bool(got) == (flatten is not None), got
+    if flatten is not None:
+        assert "at frame 2.5" in got[1], got
+        assert ("max_coordinate" if flatten == "far" else "singular") in got[1], got
+        return
+    ends = np.array([[f, f + 0.5] for f in range(1, 7)], np.float64).ravel()
+    fast = list(timeline.scenes_at_times(scene, ends, limits, arrays=True))
+    slow = list(timeline.scenes_at_times(scene, ends, limits))
+    for a, b in zip(fast, slow, strict=True):  # the scenes at the ends are the same as validated
+        assert a.model_dump() == b.model_dump()
+        assert all(np.array_equal(x.matrix(), y.matrix()) for x, y in zip(a.shapes, b.shapes, strict=True))

@@ -35,7 +35,7 @@ import functools
 import hashlib
 import numbers
 import re
-from collections.abc import Iterator
+from collections.abc import Container, Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -57,6 +57,7 @@ from .interpolation import (
     slerp_rows,
 )
 from .limits import DEFAULT_LIMITS, Limits
+from .transforms import Matrix
 
 if TYPE_CHECKING:
     from .scene import Scene
@@ -417,15 +418,15 @@ def _checked_updates(
     t: float,
     limits: Limits,
     skip: dict[tuple, dict[str, Any]] | None = None,
-    trusted: tuple | None = None,
+    trusted: Container[tuple] = (),
 ) -> tuple[dict[tuple, BaseModel], list[str]]:
     """({owner: the object with its new fields}, []) or ({}, the messages naming the tracks whose values are refused).
 
     Each owner is validated whole by its model (which checks its fields' types as
     well); only when that fails are the fields checked one by one, to name the
     track at fault. Owners whose fields equal those in ``skip`` (the previous
-    frame's, already checked) are not validated again; the owner ``trusted`` (its new fields known to be valid:
-    the camera at a shutter's end that `shutter_keys.ends_clear` passed) takes them without validation.
+    frame's, already checked) are not validated again; the owners in ``trusted`` (their new fields known to be
+    valid by array math: `_trusted_owners`) take them without validation.
     """
     updates = _frame_updates(scene, targets, values)
     objects: dict[tuple, BaseModel] = {}
@@ -434,8 +435,8 @@ def _checked_updates(
         if skip is not None and skip.get(owner) == fields:
             continue
         obj = _walk(scene, owner)
-        if owner == trusted:
-            objects[owner] = obj.model_copy(update=fields)
+        if owner in trusted:
+            objects[owner] = obj.model_copy(update=_constructed(fields))
             continue
         try:
             if getattr(obj, "type", None) == "mesh":  # checked by the fields' types (see `_revalidated`)
@@ -492,7 +493,7 @@ def check_animation(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]:
     previous: dict[tuple, dict[str, Any]] | None = None
     for j, t in enumerate(frames):
         now = [v[j] for v in values]
-        trusted = ("camera",) if camera_valid[j] else None
+        trusted = {("camera",)} if camera_valid[j] else set()
         _, problems = _checked_updates(scene, targets, now, float(t), limits, skip=previous, trusted=trusted)
         if problems:
             return problems  # the first frame that fails: one frame's messages say what to fix
@@ -554,7 +555,9 @@ def shutter_open(scene: Scene) -> bool:
     return shutter is not None and shutter.close > shutter.open
 
 
-def _scene_with_values(scene: Scene, targets: list[Target], values: list[Any], t: float, limits: Limits, trusted: tuple | None = None) -> Scene:
+def _scene_with_values(
+    scene: Scene, targets: list[Target], values: list[Any], t: float, limits: Limits, trusted: Container[tuple] = ()
+) -> Scene:
     """The scene with the tracks' ``values`` (at time ``t``) in place, each changed object validated (`SceneError`;
     but the owner ``trusted``, `_checked_updates`)."""
     objects, problems = _checked_updates(scene, targets, values, t, limits, trusted=trusted)
@@ -575,12 +578,68 @@ def scene_at_time(scene: Scene, t: float, limits: Limits = DEFAULT_LIMITS) -> Sc
     return _scene_with_values(scene, targets, [track_value(track, t) for track in animation.tracks], t, limits)
 
 
-def scenes_at_times(scene: Scene, ts, limits: Limits = DEFAULT_LIMITS, camera_valid=None) -> Iterator[Scene]:
+def _constructed(fields: dict[str, Any]) -> dict[str, Any]:
+    """The tracks' values of a trusted owner as its model holds them: a transform's matrix step as a `Matrix`."""
+    out = dict(fields)
+    if "transform" in out:
+        out["transform"] = [Matrix.model_construct(matrix=step["matrix"]) for step in out["transform"]]
+    return out
+
+
+# how clearly a shape's moved transform must pass its model's thresholds to be taken without it (the same
+# operations batched may round by an ulp)
+_MARGIN = 1.0 + 1e-6
+
+
+def _trusted_owners(scene: Scene, targets: list[Target], values: list[list[Any]], ts: np.ndarray, limits: Limits) -> list[set[tuple]]:
+    """Per time, the owners whose new fields surely pass their models, found by array math over all the times: the
+    camera (`shutter_keys.ends_clear`), and each disk or non-emitting sphere whose one animated field is its
+    transform, where the matrix is finite, affine (last row exactly [0, 0, 0, 1]), clearly invertible, within
+    max_coordinate, and (a disk) its axes clearly not parallel, (a sphere) not flattened. The others are validated
+    by their models, which give the messages."""
+    from .shutter_keys import ends_clear  # (it reads the tracks through this module)
+
+    out: list[set[tuple]] = [set() for _ in ts]
+    for j in np.flatnonzero(ends_clear(scene, ts, limits)):
+        out[j].add(("camera",))
+    per_owner: dict[tuple, list[int]] = {}
+    for i, target in enumerate(targets):
+        per_owner.setdefault(target.owner, []).append(i)
+    for owner, members in per_owner.items():
+        if owner[0] != "shapes" or len(owner) != 2 or len(members) != 1 or targets[members[0]].field != "transform":
+            continue
+        shape = scene.shapes[owner[1]]
+        if shape.type not in ("disk", "sphere") or shape.is_emitter():
+            continue
+        steps = values[members[0]]
+        if any(len(v) != 1 or "matrix" not in v[0] for v in steps):
+            continue
+        m = np.array([v[0]["matrix"] for v in steps], np.float64)
+        with np.errstate(all="ignore"):
+            ok = np.isfinite(m).all(axis=(1, 2)) & (m[:, 3] == np.array([0.0, 0.0, 0.0, 1.0])).all(axis=1)
+            m = np.where(ok[:, None, None], m, np.eye(4))
+            ok &= np.abs(np.linalg.det(m[:, :3, :3])) >= 1e-12 * _MARGIN
+            ok &= np.abs(m).max(axis=(1, 2)) * _MARGIN <= limits.max_coordinate
+            if shape.type == "disk":
+                a, b = m[:, :3, 0] * shape.radius, m[:, :3, 1] * shape.radius
+                cross = np.cross(a, b)
+                area = np.sqrt((cross * cross).sum(1))
+                ok &= area > 1e-12 * _MARGIN * np.maximum((a * a).sum(1) + (b * b).sum(1), 1e-300)
+            else:
+                sv = np.linalg.svd(m[:, :3, :3], compute_uv=False)
+                ok &= sv.min(axis=1) > 1e-9 * _MARGIN * sv.max(axis=1)
+        for j in np.flatnonzero(ok):
+            out[j].add(owner)
+    return out
+
+
+def scenes_at_times(scene: Scene, ts, limits: Limits = DEFAULT_LIMITS, arrays: bool = False) -> Iterator[Scene]:
     """`scene_at_time` at each of the times ``ts``, the same scenes bit for bit (`track_values` does the same
     operations per time), with every track evaluated once for all of them rather than once per time. Each scene is
     built (its changed objects validated) only when it is asked for, so that the first problem stops the rest.
-    ``camera_valid``: (len(ts),) bool, the times whose camera is known to be valid (`shutter_keys.ends_clear`): its
-    model is not run again there (what the scene holds is the same)."""
+    ``arrays``: the camera and the moving disks and spheres that array math over all the times shows valid
+    (`_trusted_owners`) are not validated by their models (the contract, which reads only the shapes' matrices and
+    types from these scenes; the worker's ends are validated whole)."""
     animation = scene.animation
     ts = np.atleast_1d(np.asarray(ts, np.float64))
     if animation is None or not animation.tracks:
@@ -590,9 +649,9 @@ def scenes_at_times(scene: Scene, ts, limits: Limits = DEFAULT_LIMITS, camera_va
     if errors:
         raise SceneError(errors)
     values = tracks_values(animation.tracks, ts)
+    trusted = _trusted_owners(scene, targets, values, ts, limits) if arrays else [set() for _ in ts]
     for j, t in enumerate(ts):
-        trusted = ("camera",) if camera_valid is not None and camera_valid[j] else None
-        yield _scene_with_values(scene, targets, [v[j] for v in values], float(t), limits, trusted)
+        yield _scene_with_values(scene, targets, [v[j] for v in values], float(t), limits, trusted[j])
 
 
 def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]:
@@ -601,7 +660,7 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     chords pass through no degenerate one (refused by camera.shutter, naming the frame); of the shapes that move
     while the shutter is open, spheres and ellipsoids, disks and triangle shapes (meshes, rectangles, quads, boxes,
     tessellated shapes), not emitters: those are refused by their field, at the first frame where they move."""
-    from .shutter_keys import camera_keys, ends_clear, frames_to_check  # it reads the tracks through this module
+    from .shutter_keys import camera_keys, frames_to_check  # it reads the tracks through this module
 
     if not shutter_open(scene):
         return []
@@ -618,7 +677,7 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     frames = animation.frames()
     # every track once at all the shutters' ends (`scenes_at_times`), each end's objects validated
     ends = np.array([[f + shutter.open, f + shutter.close] for f in frames], np.float64).ravel()
-    scenes = scenes_at_times(scene, ends, limits, camera_valid=ends_clear(scene, ends, limits))
+    scenes = scenes_at_times(scene, ends, limits, arrays=True)
     # the frames whose camera keys may be refused, found for all frames at once; only those take camera_keys
     check = frames_to_check(scene, frames, limits)
     for frame in frames:
