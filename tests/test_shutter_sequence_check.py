@@ -12,11 +12,10 @@ import time
 import numpy as np
 import pytest
 
-from service.scene import Scene, SceneError
+from service.scene import Scene, SceneError, shutter_keys
 from service.scene.animation import Animation, Shutter
-from service.scene import shutter_keys
-from service.scene.shutter_keys import PROBE_INTERVALS, camera_inputs, camera_keys, camera_steps, camera_steps_rows, frames_to_check
 from service.scene.limits import DEFAULT_LIMITS, Limits
+from service.scene.shutter_keys import PROBE_INTERVALS, camera_inputs, camera_keys, camera_steps, camera_steps_rows, frames_to_check
 from service.scene.timeline import check_animation, shutter_problems, track_array, track_values
 from tests.test_camera_keys_contract import through_the_eye
 from tests.test_camera_motion_steps import panning
@@ -71,7 +70,13 @@ def every_frame_animation(scene: Scene, monkeypatch, limits: Limits) -> list[str
 CASES = [
     (mode, steps, fields, degenerate)
     for mode in MODES
-    for steps, fields, degenerate in ((None, ("target",), False), (None, ("eye", "target", "up"), False), (2, ("target",), False), (None, ("target",), True), (5, ("eye", "target"), True))
+    for steps, fields, degenerate in (
+        (None, ("target",), False),
+        (None, ("eye", "target", "up"), False),
+        (2, ("target",), False),
+        (None, ("target",), True),
+        (5, ("eye", "target"), True),
+    )
 ]
 
 
@@ -133,7 +138,9 @@ def test_a_frame_s_camera_is_refused_as_before(field, value, max_coordinate, mon
     """check_animation's frames (the camera taken without its model where it is clearly valid, `ends_clear`):
     a camera refused at frame 5 gets the same message as the model's, and a valid one passes."""
     d = panning(2)
-    keys = [{"frame": f, "value": value if f == 5 else [float(np.sin(f)) * 0.5, 0.1 * f, -4.0 if field != "up" else 0.0]} for f in range(1, 10)]
+    keys = [
+        {"frame": f, "value": value if f == 5 else [float(np.sin(f)) * 0.5, 0.1 * f, -4.0 if field != "up" else 0.0]} for f in range(1, 10)
+    ]
     if field == "up":
         keys = [{"frame": f, "value": value if f == 5 else [0.1 * f, 1.0, 0.0]} for f in range(1, 10)]
     animation = {"start": 1, "end": 9, "tracks": [{"target": f"camera.{field}", "interpolation": "catmull_rom", "keys": keys}]}
@@ -150,7 +157,10 @@ def test_a_frame_s_camera_is_refused_as_before(field, value, max_coordinate, mon
 @pytest.mark.parametrize("mode", MODES)
 def test_track_array_is_track_values(mode):
     rng = np.random.default_rng(3)
-    keys = [{"frame": f, "value": [float(c) for c in rng.normal(size=3)], "in_tangent": [0.5, 0.0, 1.0], "out_tangent": [0.5, 0.0, 1.0]} for f in (1, 3, 4, 8)]
+    keys = [
+        {"frame": f, "value": [float(c) for c in rng.normal(size=3)], "in_tangent": [0.5, 0.0, 1.0], "out_tangent": [0.5, 0.0, 1.0]}
+        for f in (1, 3, 4, 8)
+    ]
     if mode != "hermite":
         for k in keys:
             del k["in_tangent"], k["out_tangent"]
@@ -188,7 +198,16 @@ def moving_shapes(rng: np.random.Generator, flatten: str | None, max_coordinate:
         shapes.append({"type": kind, "radius": 0.3, "center": [0.0, 0.0, -3.0]})
         keys = []
         for f in range(1, 7):
-            keys.append({"frame": f, "value": {"translate": [float(c) for c in rng.normal(0, 0.5, 3)], "rotate": [float(c) for c in rng.normal(size=4)], "scale": [float(c) for c in rng.uniform(0.5, 2, 3)]}})
+            keys.append(
+                {
+                    "frame": f,
+                    "value": {
+                        "translate": [float(c) for c in rng.normal(0, 0.5, 3)],
+                        "rotate": [float(c) for c in rng.normal(size=4)],
+                        "scale": [float(c) for c in rng.uniform(0.5, 2, 3)],
+                    },
+                }
+            )
         if n < 2 and flatten == kind:
             keys[1]["value"]["scale"], keys[2]["value"]["scale"] = [1.0, 1.0, 1.0], [1.0, -1.0, 1.0]
         if n == 0 and flatten == "far":

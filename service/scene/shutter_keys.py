@@ -21,6 +21,7 @@ This module stands on the scene package only (the service never imports the work
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -259,7 +260,7 @@ _ARRAY_FIELDS = ("eye", "target", "up")
 _MARGIN = 1.0 + 1e-6
 
 
-def frames_to_check(scene: Scene, frames: list[int], limits: Limits = DEFAULT_LIMITS) -> set[int] | None:
+def frames_to_check(scene: Scene, frames: Sequence[int], limits: Limits = DEFAULT_LIMITS) -> set[int] | None:
     """The frames (of ``frames``) whose camera keys `camera_keys` must check, or None: all of them. Every other
     frame's keys are surely accepted by it: the same probes, K and keys, evaluated for all frames at once (the
     camera tracks once over every frame's probe times, then over every frame's key times), each key clearly past

@@ -198,7 +198,7 @@ def track_array(track: Track, ts) -> np.ndarray:
             "in_tangents": [shape(k.in_tangent) for k in track.keys],
             "out_tangents": [shape(k.out_tangent) for k in track.keys],
         }
-    values = [[k.value] for k in track.keys] if kind == "number" else [k.value for k in track.keys]
+    values: list[Any] = [[k.value] for k in track.keys] if kind == "number" else [k.value for k in track.keys]
     return interpolate(track.interpolation, times, values, ts, **tangents)
 
 
