@@ -35,7 +35,7 @@ import functools
 import hashlib
 import numbers
 import re
-from collections.abc import Iterator
+from collections.abc import Container, Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -57,6 +57,7 @@ from .interpolation import (
     slerp_rows,
 )
 from .limits import DEFAULT_LIMITS, Limits
+from .transforms import Matrix
 
 if TYPE_CHECKING:
     from .scene import Scene
@@ -183,22 +184,33 @@ def _transform_parts(key: TransformKey) -> tuple[np.ndarray, np.ndarray, np.ndar
     return translate, rotate, np.diag(key.scale if key.scale is not None else (1.0, 1.0, 1.0)).astype(np.float64)
 
 
-def track_values(track: Track, ts) -> list[Any]:
-    """The track's values at the times ``ts`` (frames): floats, tuples of floats, or transform steps."""
+def track_array(track: Track, ts) -> np.ndarray:
+    """A number or vector track's values at the times ``ts`` (frames), (len(ts), its length) float64: those of
+    `track_values`, bit for bit (it converts these rows), for the checks that take many times at once."""
     times = track.times()
     ts = np.atleast_1d(np.asarray(ts, dtype=np.float64))
     kind = track.keys[0].kind()
+    assert kind != "transform"
     tangents: dict[str, Any] = {}
-    if track.interpolation == "hermite" and kind != "transform":
+    if track.interpolation == "hermite":
         shape = (lambda v: [v]) if kind == "number" else (lambda v: v)
         tangents = {
             "in_tangents": [shape(k.in_tangent) for k in track.keys],
             "out_tangents": [shape(k.out_tangent) for k in track.keys],
         }
+    values: list[Any] = [[k.value] for k in track.keys] if kind == "number" else [k.value for k in track.keys]
+    return interpolate(track.interpolation, times, values, ts, **tangents)
+
+
+def track_values(track: Track, ts) -> list[Any]:
+    """The track's values at the times ``ts`` (frames): floats, tuples of floats, or transform steps."""
+    times = track.times()
+    ts = np.atleast_1d(np.asarray(ts, dtype=np.float64))
+    kind = track.keys[0].kind()
     if kind == "number":
-        return [float(v[0]) for v in interpolate(track.interpolation, times, [[k.value] for k in track.keys], ts, **tangents)]
+        return [float(v[0]) for v in track_array(track, ts)]
     if kind == "vector":
-        return [tuple(float(c) for c in v) for v in interpolate(track.interpolation, times, [k.value for k in track.keys], ts, **tangents)]
+        return [tuple(float(c) for c in v) for v in track_array(track, ts)]
     if track.interpolation == "hermite":
         return _hermite_transforms(track, times, ts)
     parts = [_transform_parts(k.value) for k in track.keys]  # type: ignore[arg-type]
@@ -400,14 +412,21 @@ def _field_problems(scene: Scene, targets: list[Target], values: list[Any], t: f
 
 
 def _checked_updates(
-    scene: Scene, targets: list[Target], values: list[Any], t: float, limits: Limits, skip: dict[tuple, dict[str, Any]] | None = None
+    scene: Scene,
+    targets: list[Target],
+    values: list[Any],
+    t: float,
+    limits: Limits,
+    skip: dict[tuple, dict[str, Any]] | None = None,
+    trusted: Container[tuple] = (),
 ) -> tuple[dict[tuple, BaseModel], list[str]]:
     """({owner: the object with its new fields}, []) or ({}, the messages naming the tracks whose values are refused).
 
     Each owner is validated whole by its model (which checks its fields' types as
     well); only when that fails are the fields checked one by one, to name the
     track at fault. Owners whose fields equal those in ``skip`` (the previous
-    frame's, already checked) are not validated again.
+    frame's, already checked) are not validated again; the owners in ``trusted`` (their new fields known to be
+    valid by array math: `_trusted_owners`) take them without validation.
     """
     updates = _frame_updates(scene, targets, values)
     objects: dict[tuple, BaseModel] = {}
@@ -416,6 +435,9 @@ def _checked_updates(
         if skip is not None and skip.get(owner) == fields:
             continue
         obj = _walk(scene, owner)
+        if owner in trusted:
+            objects[owner] = obj.model_copy(update=_constructed(fields))
+            continue
         try:
             if getattr(obj, "type", None) == "mesh":  # checked by the fields' types (see `_revalidated`)
                 fields = {f: _field_adapter(type(obj), f).validate_python(v, context={"limits": limits}) for f, v in fields.items()}
@@ -464,10 +486,15 @@ def check_animation(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]:
         return errors
     frames = np.array(animation.frames(), dtype=np.float64)
     values = [track_values(track, frames) for track in animation.tracks]
+    from .shutter_keys import ends_clear  # (it reads the tracks through this module)
+
+    # the frames whose camera surely passes its model (array math over all frames): not validated one by one
+    camera_valid = ends_clear(scene, frames, limits)
     previous: dict[tuple, dict[str, Any]] | None = None
     for j, t in enumerate(frames):
         now = [v[j] for v in values]
-        _, problems = _checked_updates(scene, targets, now, float(t), limits, skip=previous)
+        trusted = {("camera",)} if camera_valid[j] else set()
+        _, problems = _checked_updates(scene, targets, now, float(t), limits, skip=previous, trusted=trusted)
         if problems:
             return problems  # the first frame that fails: one frame's messages say what to fix
         previous = _frame_updates(scene, targets, now)
@@ -528,9 +555,12 @@ def shutter_open(scene: Scene) -> bool:
     return shutter is not None and shutter.close > shutter.open
 
 
-def _scene_with_values(scene: Scene, targets: list[Target], values: list[Any], t: float, limits: Limits) -> Scene:
-    """The scene with the tracks' ``values`` (at time ``t``) in place, each changed object validated (`SceneError`)."""
-    objects, problems = _checked_updates(scene, targets, values, t, limits)
+def _scene_with_values(
+    scene: Scene, targets: list[Target], values: list[Any], t: float, limits: Limits, trusted: Container[tuple] = ()
+) -> Scene:
+    """The scene with the tracks' ``values`` (at time ``t``) in place, each changed object validated (`SceneError`;
+    but the owner ``trusted``, `_checked_updates`)."""
+    objects, problems = _checked_updates(scene, targets, values, t, limits, trusted=trusted)
     if problems:
         raise SceneError(problems)
     return _with_objects(scene, objects, limits)
@@ -548,10 +578,68 @@ def scene_at_time(scene: Scene, t: float, limits: Limits = DEFAULT_LIMITS) -> Sc
     return _scene_with_values(scene, targets, [track_value(track, t) for track in animation.tracks], t, limits)
 
 
-def scenes_at_times(scene: Scene, ts, limits: Limits = DEFAULT_LIMITS) -> Iterator[Scene]:
+def _constructed(fields: dict[str, Any]) -> dict[str, Any]:
+    """The tracks' values of a trusted owner as its model holds them: a transform's matrix step as a `Matrix`."""
+    out = dict(fields)
+    if "transform" in out:
+        out["transform"] = [Matrix.model_construct(matrix=step["matrix"]) for step in out["transform"]]
+    return out
+
+
+# how clearly a shape's moved transform must pass its model's thresholds to be taken without it (the same
+# operations batched may round by an ulp)
+_MARGIN = 1.0 + 1e-6
+
+
+def _trusted_owners(scene: Scene, targets: list[Target], values: list[list[Any]], ts: np.ndarray, limits: Limits) -> list[set[tuple]]:
+    """Per time, the owners whose new fields surely pass their models, found by array math over all the times: the
+    camera (`shutter_keys.ends_clear`), and each disk or non-emitting sphere whose one animated field is its
+    transform, where the matrix is finite, affine (last row exactly [0, 0, 0, 1]), clearly invertible, within
+    max_coordinate, and (a disk) its axes clearly not parallel, (a sphere) not flattened. The others are validated
+    by their models, which give the messages."""
+    from .shutter_keys import ends_clear  # (it reads the tracks through this module)
+
+    out: list[set[tuple]] = [set() for _ in ts]
+    for j in np.flatnonzero(ends_clear(scene, ts, limits)):
+        out[j].add(("camera",))
+    per_owner: dict[tuple, list[int]] = {}
+    for i, target in enumerate(targets):
+        per_owner.setdefault(target.owner, []).append(i)
+    for owner, members in per_owner.items():
+        if owner[0] != "shapes" or len(owner) != 2 or len(members) != 1 or targets[members[0]].field != "transform":
+            continue
+        shape = scene.shapes[owner[1]]
+        if shape.type not in ("disk", "sphere") or shape.is_emitter():
+            continue
+        steps = values[members[0]]
+        if any(len(v) != 1 or "matrix" not in v[0] for v in steps):
+            continue
+        m = np.array([v[0]["matrix"] for v in steps], np.float64)
+        with np.errstate(all="ignore"):
+            ok = np.isfinite(m).all(axis=(1, 2)) & (m[:, 3] == np.array([0.0, 0.0, 0.0, 1.0])).all(axis=1)
+            m = np.where(ok[:, None, None], m, np.eye(4))
+            ok &= np.abs(np.linalg.det(m[:, :3, :3])) >= 1e-12 * _MARGIN
+            ok &= np.abs(m).max(axis=(1, 2)) * _MARGIN <= limits.max_coordinate
+            if shape.type == "disk":
+                a, b = m[:, :3, 0] * shape.radius, m[:, :3, 1] * shape.radius
+                cross = np.cross(a, b)
+                area = np.sqrt((cross * cross).sum(1))
+                ok &= area > 1e-12 * _MARGIN * np.maximum((a * a).sum(1) + (b * b).sum(1), 1e-300)
+            else:
+                sv = np.linalg.svd(m[:, :3, :3], compute_uv=False)
+                ok &= sv.min(axis=1) > 1e-9 * _MARGIN * sv.max(axis=1)
+        for j in np.flatnonzero(ok):
+            out[j].add(owner)
+    return out
+
+
+def scenes_at_times(scene: Scene, ts, limits: Limits = DEFAULT_LIMITS, arrays: bool = False) -> Iterator[Scene]:
     """`scene_at_time` at each of the times ``ts``, the same scenes bit for bit (`track_values` does the same
     operations per time), with every track evaluated once for all of them rather than once per time. Each scene is
-    built (its changed objects validated) only when it is asked for, so that the first problem stops the rest."""
+    built (its changed objects validated) only when it is asked for, so that the first problem stops the rest.
+    ``arrays``: the camera and the moving disks and spheres that array math over all the times shows valid
+    (`_trusted_owners`) are not validated by their models (the contract, which reads only the shapes' matrices and
+    types from these scenes; the worker's ends are validated whole)."""
     animation = scene.animation
     ts = np.atleast_1d(np.asarray(ts, np.float64))
     if animation is None or not animation.tracks:
@@ -561,8 +649,9 @@ def scenes_at_times(scene: Scene, ts, limits: Limits = DEFAULT_LIMITS) -> Iterat
     if errors:
         raise SceneError(errors)
     values = tracks_values(animation.tracks, ts)
+    trusted = _trusted_owners(scene, targets, values, ts, limits) if arrays else [set() for _ in ts]
     for j, t in enumerate(ts):
-        yield _scene_with_values(scene, targets, [v[j] for v in values], float(t), limits)
+        yield _scene_with_values(scene, targets, [v[j] for v in values], float(t), limits, trusted[j])
 
 
 def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]:
@@ -571,7 +660,7 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     chords pass through no degenerate one (refused by camera.shutter, naming the frame); of the shapes that move
     while the shutter is open, spheres and ellipsoids, disks and triangle shapes (meshes, rectangles, quads, boxes,
     tessellated shapes), not emitters: those are refused by their field, at the first frame where they move."""
-    from .shutter_keys import camera_keys  # it reads the tracks through this module
+    from .shutter_keys import camera_keys, frames_to_check  # it reads the tracks through this module
 
     if not shutter_open(scene):
         return []
@@ -588,14 +677,16 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     frames = animation.frames()
     # every track once at all the shutters' ends (`scenes_at_times`), each end's objects validated
     ends = np.array([[f + shutter.open, f + shutter.close] for f in frames], np.float64).ravel()
-    scenes = scenes_at_times(scene, ends, limits)
+    scenes = scenes_at_times(scene, ends, limits, arrays=True)
+    # the frames whose camera keys may be refused, found for all frames at once; only those take camera_keys
+    check = frames_to_check(scene, frames, limits)
     for frame in frames:
-        keys = camera_keys(scene, frame, limits)
-        if keys.problem:
+        keys = camera_keys(scene, frame, limits) if check is None or frame in check else None
+        if keys is not None and keys.problem:
             return [f"camera.shutter: at frame {frame} {keys.problem}"]
         a, b = next(scenes), next(scenes)
         for i, (s0, s1) in enumerate(zip(a.shapes, b.shapes, strict=True)):
-            if np.array_equal(s0.matrix(), s1.matrix()):
+            if s0 is s1 or np.array_equal(s0.matrix(), s1.matrix()):  # (a shape no track moves: the same object)
                 continue
             what = motion_problem(s0, s1)
             if what:
