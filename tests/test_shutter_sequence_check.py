@@ -7,8 +7,6 @@ are `track_values`' bit for bit.
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -179,11 +177,13 @@ def test_a_long_camera_sequence_is_checked_quickly(monkeypatch):
     keys = [{"frame": f, "value": [float(i % 7), 0.0, -4.0 + (i % 3)]} for i, f in enumerate(range(1, end + 1))]
     d["animation"] = {"start": 1, "end": end, "tracks": [{"target": "camera.target", "interpolation": "catmull_rom", "keys": keys}]}
     scene = unchecked(d)
-    t = time.perf_counter()
+    calls = []
+    per_frame = shutter_keys.camera_keys
+    monkeypatch.setattr(shutter_keys, "camera_keys", lambda *a, **k: calls.append(a[1]) or per_frame(*a, **k))
     assert shutter_problems(scene) == []
-    fast = time.perf_counter() - t
+    # quick because no frame takes the per-frame path (counted, not timed: a loaded machine cannot fail it)
+    assert calls == [], f"{len(calls)} frames went through camera_keys"
     assert frames_to_check(scene, scene.animation.frames()) == set()
-    assert fast < 3.0, fast
 
 
 def moving_shapes(rng: np.random.Generator, flatten: str | None, max_coordinate: float = 1e6) -> Scene:
