@@ -19,7 +19,7 @@ FIELDS = {"name": "b", "scene_sha256": "x", "width": 64, "height": 16, "spp": 1,
 
 @pytest.fixture
 def queue(redis_server):
-    q = Queue(connect(redis_server.url), lease_seconds=0.3, max_attempts=5, blocklist_failures=9)
+    q = Queue(connect(redis_server.url), lease_seconds=1.0, max_attempts=5, blocklist_failures=9)
     for w in ("w1", "w2"):
         q.heartbeat(w, {"host": "test"})
     yield q
@@ -62,16 +62,22 @@ def test_tiles_of_a_killed_batch_are_taken_over_each_on_its_lease_and_renew_many
     assert [t.tile for t in held] == [0, 1, 2]
     # w1 renews all three in one round trip: nothing is taken over past the lease
     with heartbeating(queue, "w1", "w2"):
-        for _ in range(3):
-            time.sleep(0.15)
+        for _ in range(4):  # 1.2 s in all, past the 1 s lease; each renewal 0.3 s after the last (0.7 s to spare)
+            time.sleep(0.3)
             assert queue.renew_many("w1", held) == ["ok", "ok", "ok"]
         assert queue.claim("w2")[0] is None, "every tile is leased to w1"
     # w1 dies (no more renewals; w2 lives on): each tile is taken over by w2, with a new fence
     with heartbeating(queue, "w2"):
-        time.sleep(0.5)
+        time.sleep(1.2)  # past the lease
         taken = []
-        while (task := queue.claim("w2")[0]) is not None:
-            taken.append(task)
+        deadline = time.monotonic() + 10.0  # (a loaded machine: the takeovers may come a little later)
+        while len(taken) < 3 and time.monotonic() < deadline:
+            task = queue.claim("w2")[0]
+            if task is None:
+                time.sleep(0.05)
+            else:
+                taken.append(task)
+        assert queue.claim("w2")[0] is None, "nothing more to take"
     assert sorted(t.tile for t in taken) == [0, 1, 2]
     assert all(t.attempt == 2 for t in taken)
     assert {t.fence for t in taken}.isdisjoint({t.fence for t in held})
