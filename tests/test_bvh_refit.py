@@ -229,6 +229,27 @@ def test_a_tree_that_is_not_of_these_primitives_is_refused():
     assert topology_key(tris, sph, pairs) != topology_key(tris[:-1], sph, pairs)
 
 
+def assert_patched_upload_is_the_refit(dev, prepared, source, src_prims: np.ndarray):
+    """The patched upload (forced: PoCL is a CPU device) of ``prepared``: the device's nodes and prims are the refit
+    tree's, the source frame's prims untouched; the patched device geometry returned."""
+    import pyopencl as cl
+
+    from worker.resident_geometry import upload
+
+    want_nodes, want_prims = prepared.refit.bvh.nodes.copy(), prepared.refit.bvh.prims.copy()
+    patched = upload(prepared, dev, patch=True)
+
+    def read(buf, n):
+        out = np.empty(n, np.float32)
+        cl.enqueue_copy(dev.queue, out, buf)
+        return out
+
+    assert read(patched.nodes, want_nodes.size).tobytes() == want_nodes.tobytes()
+    assert read(patched.prims, want_prims.size).tobytes() == want_prims.tobytes()
+    assert read(source.device.prims, src_prims.size).tobytes() == src_prims.tobytes(), "the previous frame's tree is kept"
+    return patched
+
+
 def test_a_refit_uploads_only_its_changed_ranges_on_a_device_with_memory_of_its_own(dev):
     """The patched upload (forced here: PoCL is a CPU device, which uploads nothing at all):
     the source's buffers copied on the device, the changed ranges written; the result is the
@@ -246,16 +267,7 @@ def test_a_refit_uploads_only_its_changed_ranges_on_a_device_with_memory_of_its_
     r = refit_bvh(src_nodes, src_prims, geo.bvh.root, 8, t2, s2)
     prepared = PreparedGeometry(GeometryBuffers.from_bvh(r.bvh, t2, s2, pairs), r, 1.0, 1.0, 0.0, source)
     want_nodes, want_prims = r.bvh.nodes.copy(), r.bvh.prims.copy()
-    patched = upload(prepared, dev, patch=True)
-
-    def read(buf, n):
-        out = np.empty(n, np.float32)
-        cl.enqueue_copy(dev.queue, out, buf)
-        return out
-
-    assert read(patched.nodes, want_nodes.size).tobytes() == want_nodes.tobytes()
-    assert read(patched.prims, want_prims.size).tobytes() == want_prims.tobytes()
-    assert read(source.device.prims, src_prims.size).tobytes() == src_prims.tobytes(), "the previous frame's tree is kept"
+    patched = assert_patched_upload_is_the_refit(dev, prepared, source, src_prims)
     assert patched.kernel_args[3] == source.device.kernel_args[3] and patched.n_primitives == source.device.n_primitives
     assert 0 < r.changed_floats < want_prims.size + want_nodes.size
     spans = np.array([[0, 2], [3, 5], [10, 11], [40, 50]])

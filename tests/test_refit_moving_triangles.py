@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_bvh_refit import moving_mesh_sequence, render_frames, still
+from test_bvh_refit import assert_patched_upload_is_the_refit, moving_mesh_sequence, render_frames, still
 
 from service.scene import validate_scene
 from service.scene.timeline import scene_at
@@ -146,14 +146,4 @@ def test_a_moving_triangle_refit_patches_its_records_on_a_device_with_memory_of_
     words = record_words(*lanes.records)[0]
     assert r.prim_spans[-1].tolist() == [src_prims.size - words.size, src_prims.size]  # the records changed
     prepared = PreparedGeometry(GeometryBuffers.from_bvh(r.bvh, f3[0], f3[1], pairs), r, 1.0, 1.0, 0.0, source)
-    want_nodes, want_prims = r.bvh.nodes.copy(), r.bvh.prims.copy()
-    patched = upload(prepared, dev, patch=True)
-
-    def read(buf, n):
-        out = np.empty(n, np.float32)
-        cl.enqueue_copy(dev.queue, out, buf)
-        return out
-
-    assert read(patched.nodes, want_nodes.size).tobytes() == want_nodes.tobytes()
-    assert read(patched.prims, want_prims.size).tobytes() == want_prims.tobytes()
-    assert read(source.device.prims, src_prims.size).tobytes() == src_prims.tobytes(), "the previous frame's tree is kept"
+    assert_patched_upload_is_the_refit(dev, prepared, source, src_prims)
