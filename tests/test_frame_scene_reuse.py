@@ -75,12 +75,13 @@ def test_a_camera_only_sequence_reuses_the_scene_and_every_frame_is_the_fresh_on
     assert sum("scene reused (camera only)" in r.getMessage() for r in caplog.records) == len(seq.frames) - 1
 
 
-def test_a_material_only_sequence_prepares_its_frames_and_equals_the_fresh_ones():
+def test_a_material_only_sequence_updates_its_scene_buffers_and_equals_the_fresh_ones():
+    """(tests/test_frame_shading_reuse.py: which buffers, and reuse disabled as the reference)"""
     keys = [{"frame": 1, "value": [0.9, 0.1, 0.1]}, {"frame": 3, "value": [0.1, 0.9, 0.1]}]
     tracks = [{"target": "materials.red.reflectance", "interpolation": "linear", "keys": keys}]
     seq, pairs = frames_and_fresh(sequence(tracks, frames=3))
     assert_bit_identical(pairs)
-    assert seq.scene_reuses == 0
+    assert seq.scene_reuses == seq.scene_updates == 2 and seq.frames_prepared == 1
     assert seq.geometry.builds == 1  # the BVH is the resident one
 
 
@@ -89,7 +90,7 @@ def test_a_moving_geometry_sequence_prepares_its_frames_and_equals_the_fresh_one
     tracks = [{"target": "shapes[7].transform", "interpolation": "linear", "keys": keys}]
     seq, pairs = frames_and_fresh(sequence(tracks, frames=3))
     assert_bit_identical(pairs)
-    assert seq.scene_reuses == 0
+    assert seq.scene_reuses == 0 and seq.frames_prepared == 3
 
 
 def test_camera_only_compares_the_evaluated_scenes_parts():

@@ -18,6 +18,21 @@ not prepare at all: it is the previous renderer with the camera's arguments
 made again (`SceneRenderer.with_camera`: every device buffer shared, no scene
 compile, no BVH lookup, no upload). ``scene_reuses`` counts them; the worker
 logs "scene reused (camera only)".
+
+A frame whose evaluated scene differs from the previous frame's only in its
+materials, its lights[], its shapes' inline materials or emission, the camera
+and the seed (`shading_only`, exactly; the shutter closed, no shape that
+follows the camera when the camera moved) keeps the resident geometry and
+programs as well: the scene is compiled again and only the buffers whose
+bytes changed are uploaded (`SceneRenderer.with_scene_buffers`: the materials,
+the lights, their alias table and lane tables; no BVH lookup, no geometry
+upload). ``scene_updates`` counts them (and ``scene_reuses`` too); the worker
+logs "scene reused (buffers updated: materials, ...)". Where the compiled
+geometry turns out different after all, the frame is prepared as any other.
+
+``frames_prepared`` counts the frames prepared in full (a `SceneRenderer`),
+``prepare_seconds`` sums every frame's preparation: the worker reports them
+with the job (worker/loop.py).
 """
 
 from __future__ import annotations
@@ -32,6 +47,7 @@ from service.scene.shapes import BezierPatches, BSplineSurface, Curve
 from service.scene.timeline import scene_at, shutter_open
 
 from .scene_cache import GeometryCache, SceneCache
+from .scene_device import GeometryChanged
 
 if TYPE_CHECKING:
     from .assets import AssetSource
@@ -66,6 +82,31 @@ def camera_only(previous: Scene, scene: Scene) -> bool:
     if previous.integrator.model_copy(update={"seed": scene.integrator.seed}) != scene.integrator:
         return False
     same_rest = previous.model_copy(update={"camera": scene.camera, "integrator": scene.integrator, "animation": scene.animation})
+    return same_rest == scene
+
+
+def shading_only(previous: Scene, scene: Scene) -> bool:
+    """Whether ``scene`` (frame k evaluated) has ``previous``'s geometry, so that it renders over ``previous``'s
+    resident BVH and geometry buffers with its scene buffers updated (`SceneRenderer.with_scene_buffers`):
+    everything but the materials, the lights, each shape's inline material and emission, the camera, the
+    integrator's seed and the one-frame animation block is equal (pydantic equality, field by field), the
+    shutter is closed in both (an open one evaluates the geometry over the frame), no shape's triangles follow
+    the camera where the camera differs, and the integrator is not photon mapping (its photon map follows the
+    lights). A material's alpha mask or a shape's emission can still change what the geometry core holds: the
+    renderer compares the compiled geometry too."""
+    if shutter_open(previous) or shutter_open(scene) or scene.integrator.type == "photon":
+        return False
+    if previous.camera != scene.camera and any(isinstance(shape, VIEW_DEPENDENT_SHAPES) for shape in scene.shapes):
+        return False
+    if previous.integrator.model_copy(update={"seed": scene.integrator.seed}) != scene.integrator:
+        return False
+    if len(previous.shapes) != len(scene.shapes):
+        return False
+    for old, new in zip(previous.shapes, scene.shapes, strict=True):
+        if old is not new and old.model_copy(update={"material": new.material, "emission": new.emission}) != new:
+            return False
+    parts = ("camera", "integrator", "animation", "materials", "lights", "shapes")
+    same_rest = previous.model_copy(update={part: getattr(scene, part) for part in parts})
     return same_rest == scene
 
 
@@ -105,7 +146,9 @@ class FrameRenderers:
         self.renderer_options = renderer_options
         self.reuse_scene = reuse_scene
         self._last: SceneRenderer | None = None  # the frame prepared last (a camera-only frame's source)
-        self.scene_reuses = 0  # frames that reused the previous frame's scene (camera only)
+        self.scene_reuses = 0  # frames that reused the previous frame's resident scene (camera only, or its buffers updated)
+        self.scene_updates = 0  # of those, the frames whose scene buffers were updated (materials, lights)
+        self.frames_prepared = 0  # frames prepared in full (a SceneRenderer: compile, BVH lookup or build, every upload)
         self.prepare_seconds = 0.0  # every frame's preparation, summed (reused or not)
 
     def frame_of(self, task_index: int) -> tuple[int, int]:
@@ -122,12 +165,22 @@ class FrameRenderers:
             t0 = time.perf_counter()
             scene = scene_at(self.scene, frame, self.limits)
             last = self._last
+            r: SceneRenderer | None = None
             if self.reuse_scene and last is not None and camera_only(last.scene, scene):
                 r = last.with_camera(scene)
-                self.scene_reuses += 1
                 outcome = "scene reused (camera only)"
+            elif self.reuse_scene and last is not None and shading_only(last.scene, scene):
+                try:
+                    r = last.with_scene_buffers(scene)
+                    self.scene_updates += 1
+                    outcome = f"scene reused (buffers updated: {', '.join(r.scene_buffers.changed) or 'none'})"
+                except GeometryChanged as e:  # (a material's alpha mask, say): prepared as any other frame
+                    log.info("job %s frame %d: %s", self.job_id, frame, e)
+            if r is not None:
+                self.scene_reuses += 1
             else:
                 r = SceneRenderer(scene, self.assets, self.device, geometry_cache=self.geometry, **self.renderer_options)
+                self.frames_prepared += 1
                 outcome = bvh_outcome(r)
             self._last = r
             seconds = time.perf_counter() - t0  # (with the frame's evaluation)

@@ -248,6 +248,50 @@ class SceneRenderer:
         other.prepare_seconds = time.perf_counter() - t0
         return other
 
+    def with_scene_buffers(self, scene: Scene) -> SceneRenderer:
+        """This resident geometry rendered as ``scene``, whose shapes' geometry is this renderer's and whose
+        materials, lights, camera or seed may differ (worker/frame_renderers.py `shading_only` decides, from the
+        scenes' parts): a sequence frame of a material- or light-only animation. The scene is compiled again
+        (the materials' records, the lights, their alias table and lane tables follow from all of it), and
+        `SceneBuffers.updated` uploads only the buffers whose bytes changed (``scene_buffers.changed``); the
+        geometry core's buffers (BVH, primitives), the film and sample buffers are shared, as in `with_camera`,
+        and the integrator is made again over the new arguments (its program from the device's cache). The
+        compiled geometry is compared, exactly, with this renderer's: `GeometryChanged` where it differs (the
+        frame then needs its own BVH). Its tiles are bit-identical to a fresh ``SceneRenderer(scene)``'s: the
+        same kernels over the same bytes. ``prepare_seconds``: what this took."""
+        from .scene_device import GeometryChanged, changed_geometry, same_contents
+
+        if not self.can_lane:
+            raise ValueError("photon mapping prepares every frame (its photon map follows the lights)")
+        t0 = time.perf_counter()
+        cs = compile_scene(scene, self.assets)
+        changed = changed_geometry(self.compiled, cs)
+        if changed:
+            raise GeometryChanged(f"the frame's {', '.join(changed)} differ from the resident geometry's")
+        other = copy.copy(self)
+        other.scene = scene
+        other.scene_buffers = SceneBuffers.updated(self.device, cs, self.scene_buffers)
+        # One copy of each per-triangle array: the device's views, and this renderer's arrays where the new are the same.
+        cs.triangles, cs.tri_uvs = other.scene_buffers.triangles_view, other.scene_buffers.uvs_view
+        for part in ("tri_normals", "tri_info", "tri_ng", "tri_tangents", "tri_colors", "tri_motion", "shape_of_triangle"):
+            if same_contents(getattr(self.compiled, part), getattr(cs, part)):
+                setattr(cs, part, getattr(self.compiled, part))
+        other.compiled = cs
+        other.bvh_built = other.bvh_refit = False
+        other.bvh_seconds = 0.0
+        other.integrator = make_integrator(
+            other.device,
+            scene,
+            cs,
+            other.device_geometry.kernel_args,
+            other.scene_buffers.kernel_args,
+            other.assets,
+            bounds=other.geometry.bounds,
+        )
+        other.device.queue.finish()
+        other.prepare_seconds = time.perf_counter() - t0
+        return other
+
     def _tile_resources(self) -> None:
         """What a renderer of tiles owns on its queue: the film, sample buffers and integrator."""
         self.film = TileFilm(self.device, self.scene.film, self.max_tile)
