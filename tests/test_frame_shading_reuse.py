@@ -101,7 +101,8 @@ def test_shading_only_compares_the_evaluated_scenes_parts():
 
 
 def test_scene_buffers_updated_uploads_the_arrays_whose_bits_changed():
-    """0.0 and -0.0 are equal numbers but not the same bytes: a buffer that held one is made again for the other."""
+    """0.0 and -0.0 are equal numbers but not the same bytes: a buffer that held one is made again for the other;
+    the (u, v) records are made again where the (u, v)s differ."""
     from service.scene import validate_scene
     from service.scene.timeline import scene_at
     from worker.assets import AssetSource
@@ -111,13 +112,17 @@ def test_scene_buffers_updated_uploads_the_arrays_whose_bits_changed():
     scene = scene_at(validate_scene(sequence(MATERIAL_TRACKS, frames=3)), 1)
     cs = compile_scene(scene, AssetSource())
     first = SceneBuffers(device(), cs)
-    same = SceneBuffers.updated(device(), compile_scene(scene, AssetSource()), first)
+    same = SceneBuffers.updated(device(), compile_scene(scene, AssetSource()), first, cs)
     assert same.changed == () and same.kernel_args == first.kernel_args
     signed = compile_scene(scene, AssetSource())
     signed.emissions = signed.emissions.copy()
     zero = np.flatnonzero(signed.emissions.reshape(-1) == 0.0)[0]
     signed.emissions.reshape(-1)[zero] = -0.0
-    assert SceneBuffers.updated(device(), signed, first).changed == ("emissions",)
+    assert SceneBuffers.updated(device(), signed, first, cs).changed == ("emissions",)
+    signed.tri_uvs = signed.tri_uvs + np.float32(0.25)
+    uvs = SceneBuffers.updated(device(), signed, first, cs)
+    assert uvs.changed == ("emissions", "tri_uvs")
+    assert uvs.uvs_view.tobytes() == signed.tri_uvs.tobytes()
     assert changed_geometry(cs, signed) == []
     signed.triangles = signed.triangles + np.float32(0.5)
     assert changed_geometry(cs, signed) == ["triangles"]

@@ -259,7 +259,7 @@ class SceneRenderer:
         compiled geometry is compared, exactly, with this renderer's: `GeometryChanged` where it differs (the
         frame then needs its own BVH). Its tiles are bit-identical to a fresh ``SceneRenderer(scene)``'s: the
         same kernels over the same bytes. ``prepare_seconds``: what this took."""
-        from .scene_device import GeometryChanged, changed_geometry, same_contents
+        from .scene_device import GeometryChanged, changed_geometry
 
         if not self.can_lane:
             raise ValueError("photon mapping prepares every frame (its photon map follows the lights)")
@@ -268,14 +268,17 @@ class SceneRenderer:
         changed = changed_geometry(self.compiled, cs)
         if changed:
             raise GeometryChanged(f"the frame's {', '.join(changed)} differ from the resident geometry's")
+        cs.triangles = self.compiled.triangles  # (the same bytes, compared: the device's view)
         other = copy.copy(self)
         other.scene = scene
-        other.scene_buffers = SceneBuffers.updated(self.device, cs, self.scene_buffers)
-        # One copy of each per-triangle array: the device's views, and this renderer's arrays where the new are the same.
-        cs.triangles, cs.tri_uvs = other.scene_buffers.triangles_view, other.scene_buffers.uvs_view
-        for part in ("tri_normals", "tri_info", "tri_ng", "tri_tangents", "tri_colors", "tri_motion", "shape_of_triangle"):
-            if same_contents(getattr(self.compiled, part), getattr(cs, part)):
-                setattr(cs, part, getattr(self.compiled, part))
+        other.scene_buffers = sb = SceneBuffers.updated(self.device, cs, self.scene_buffers, self.compiled)
+        # One copy of each per-triangle array, as in __init__: the compiled scene's are views of the device's arrays
+        # (the previous frame's where a buffer was shared).
+        cs.tri_uvs = sb.uvs_view
+        for part in ("tri_info", "tri_ng", "tri_normals"):  # (the normals' buffer is theirs alone without tangents)
+            held = sb.by_name[part].host_array
+            if held.shape == getattr(cs, part).shape and held.dtype == getattr(cs, part).dtype:
+                setattr(cs, part, held)
         other.compiled = cs
         other.bvh_built = other.bvh_refit = False
         other.bvh_seconds = 0.0

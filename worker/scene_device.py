@@ -80,16 +80,17 @@ class SceneBuffers:
         self._bind(values, cs)
 
     @classmethod
-    def updated(cls, device: Device, cs: CompiledScene, previous: SceneBuffers) -> SceneBuffers:
-        """``cs``'s buffers, sharing ``previous``'s buffer wherever its array is the same, byte for byte (a sequence
-        frame whose materials or lights changed: worker/render.py `SceneRenderer.with_scene_buffers`); ``changed``
-        names the buffers uploaded. The kernels then read exactly what ``SceneBuffers(device, cs)`` would hold."""
+    def updated(cls, device: Device, cs: CompiledScene, previous: SceneBuffers, previous_cs: CompiledScene) -> SceneBuffers:
+        """``cs``'s buffers, sharing ``previous``'s (made from ``previous_cs``) wherever its array is the same, byte
+        for byte (a sequence frame whose materials or lights changed: worker/render.py
+        `SceneRenderer.with_scene_buffers`); ``changed`` names the buffers uploaded. The kernels then read exactly
+        what ``SceneBuffers(device, cs)`` would hold. The (u, v) records are made only where what they are made of
+        (`UV_RECORD_PARTS`) differs; the triangles are not compared where they are ``previous``'s own view."""
         self = cls.__new__(cls)
-        uv_records = cs.tri_uv_records
-        buffers = _buffer_arrays(cs, uv_records)
-        del uv_records
+        same_uvs = all(same_contents(getattr(previous_cs, part), getattr(cs, part)) for part in UV_RECORD_PARTS)
+        buffers = _buffer_arrays(cs, None if same_uvs else cs.tri_uv_records)
         values: dict = {}
-        if same_contents(previous.triangles_view, cs.triangles):
+        if cs.triangles is previous.triangles_view or same_contents(previous.triangles_view, cs.triangles):
             values["tri_verts"], self.triangles_view = previous.by_name["tri_verts"], previous.triangles_view
         else:
             tri_verts = _vertex_rows(cs.triangles)
@@ -97,7 +98,7 @@ class SceneBuffers:
         for name in list(buffers):
             array, dtype = buffers.pop(name)
             old = previous.by_name[name]
-            values[name] = old if _same_bytes(old.host_array, array, dtype) else _buffer(device, array, dtype)
+            values[name] = old if array is None or _same_bytes(old.host_array, array, dtype) else _buffer(device, array, dtype)
             del array
         uvs = values["tri_uvs"].host_array
         self.uvs_view = uvs[:, _UV : _UV + 6].reshape(-1, 3, 2)
@@ -114,8 +115,14 @@ class SceneBuffers:
         self.nbytes = sum(b.size for b in self.buffers)
 
 
-def _buffer_arrays(cs: CompiledScene, uv_records: np.ndarray) -> dict[str, tuple[np.ndarray, type]]:
-    """Every buffer's array and element type but the triangles' (`_vertex_rows`), by SCENE_DATA_PARAMS name."""
+# What CompiledScene.tri_uv_records is made of (the per-triangle (u, v), their units per world unit, the rows of the
+# tangents, colours and motion that follow the normals).
+UV_RECORD_PARTS = ("tri_uvs", "triangles", "tangent_rows", "tri_tangents", "tri_colors", "motion_rows")
+
+
+def _buffer_arrays(cs: CompiledScene, uv_records: np.ndarray | None) -> dict[str, tuple[np.ndarray | None, type]]:
+    """Every buffer's array and element type but the triangles' (`_vertex_rows`), by SCENE_DATA_PARAMS name
+    (``uv_records`` None: the (u, v) records' array is not made)."""
     spheres = cs.spheres if len(cs.spheres) else np.zeros((0, 4), np.float32)
     return {
         "tri_normals": (cs.tri_normals_and_tangents, np.float32),
@@ -159,6 +166,8 @@ def _same_bytes(held: np.ndarray, array: np.ndarray, dtype) -> bool:
 def same_contents(a, b) -> bool:
     """Exact equality of two compiled scenes' parts: arrays by shape, type and bits, dataclasses (the geometry's
     records: worker/bvh) field by field, anything else by ``==``."""
+    if a is b:
+        return True
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
         if not (isinstance(a, np.ndarray) and isinstance(b, np.ndarray)) or a.shape != b.shape or a.dtype != b.dtype:
             return False
