@@ -2813,6 +2813,23 @@ components:
           title: Bvh Refits
           description: 'BVHs the workers refit for it: frames whose shapes moved, the tree of an earlier frame refit to them'
           default: 0
+        frames_prepared:
+          type: integer
+          title: Frames Prepared
+          description: 'scenes the workers prepared for it in full (compile, BVH lookup, build or refit, every upload): a
+            still''s once per worker, a sequence''s frames that could not reuse the frame before'
+          default: 0
+        frames_reused:
+          type: integer
+          title: Frames Reused
+          description: 'sequence frames a worker made from the previous frame''s resident scene: the camera only changed (every
+            buffer shared), or materials and lights (only the changed buffers uploaded; docs/animation.md)'
+          default: 0
+        prepare_seconds:
+          type: number
+          title: Prepare Seconds
+          description: seconds the workers spent preparing its scenes and frames, prepared or reused, summed over workers
+          default: 0.0
       type: object
       required:
       - id
@@ -3348,6 +3365,21 @@ components:
           title: Bvh Refits
           description: BVHs refit instead of built (sequence frames whose shapes moved)
           default: 0
+        scene_reuses:
+          type: integer
+          title: Scene Reuses
+          description: sequence frames made from the previous frame's resident scene (camera only, or materials and lights)
+          default: 0
+        frames_prepared:
+          type: integer
+          title: Frames Prepared
+          description: scenes and sequence frames it prepared in full
+          default: 0
+        prepare_seconds:
+          type: number
+          title: Prepare Seconds
+          description: seconds it spent preparing scenes and frames, prepared or reused
+          default: 0.0
       type: object
       required:
       - id

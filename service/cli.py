@@ -298,6 +298,14 @@ def _task_name(event: dict) -> str:
     return f"tile {event['tile']}" if "tile" in event else f"{event.get('kind', 'task')} task {event.get('task')}"
 
 
+def preparation_line(job: dict) -> str:
+    """What preparing the job's scenes cost the workers (`Job.frames_prepared`, ``frames_reused``, ``prepare_seconds``)."""
+    return (
+        f"preparation: {job.get('frames_prepared', 0)} prepared, {job.get('frames_reused', 0)} reused from the frame before, "
+        f"{job.get('prepare_seconds', 0.0):.2f} s in all"
+    )
+
+
 def _report_end(job: dict) -> int:
     if job["state"] == "done":
         return 0
@@ -398,6 +406,8 @@ def status(
                 + f", {j['frame_tiles']} tiles each; BVH builds {j['bvh_builds']}, refits {j.get('bvh_refits', 0)})",
                 highlight=False,
             )
+        if j.get("frames_prepared") or j.get("frames_reused"):
+            out.print(f"  {preparation_line(j)}", highlight=False)
         pc = j.get("photon_counts")
         if pc:
             out.print(
@@ -437,7 +447,10 @@ def watch(ctx: typer.Context, job: str = typer.Argument(...)):
         first = client.job(job)
         if first.get("waiting_for"):
             console.print(f"[yellow]{job} waiting: {first['waiting_for']}[/]", highlight=False)
-        raise typer.Exit(_report_end(_watch(client, job)))
+        last = _watch(client, job)
+        if int(last.get("frames") or 1) > 1:
+            console.print(f"{job} {preparation_line(last)}", highlight=False)
+        raise typer.Exit(_report_end(last))
 
 
 @app.command()

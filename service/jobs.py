@@ -168,6 +168,19 @@ class Job(BaseModel):
     bvh_refits: int = Field(
         default=0, description="BVHs the workers refit for it: frames whose shapes moved, the tree of an earlier frame refit to them"
     )
+    frames_prepared: int = Field(
+        default=0,
+        description="scenes the workers prepared for it in full (compile, BVH lookup, build or refit, every upload): "
+        "a still's once per worker, a sequence's frames that could not reuse the frame before",
+    )
+    frames_reused: int = Field(
+        default=0,
+        description="sequence frames a worker made from the previous frame's resident scene: the camera only changed "
+        "(every buffer shared), or materials and lights (only the changed buffers uploaded; docs/animation.md)",
+    )
+    prepare_seconds: float = Field(
+        default=0.0, description="seconds the workers spent preparing its scenes and frames, prepared or reused, summed over workers"
+    )
 
     @property
     def progress(self) -> float:
@@ -230,6 +243,11 @@ class WorkerInfo(BaseModel):
     hung_recoveries: int = Field(default=0, description="hung renders it abandoned, each time on a fresh device context")
     bvh_builds: int = Field(default=0, description="BVHs built (a sequence whose geometry does not move: one for all its frames)")
     bvh_refits: int = Field(default=0, description="BVHs refit instead of built (sequence frames whose shapes moved)")
+    scene_reuses: int = Field(
+        default=0, description="sequence frames made from the previous frame's resident scene (camera only, or materials and lights)"
+    )
+    frames_prepared: int = Field(default=0, description="scenes and sequence frames it prepared in full")
+    prepare_seconds: float = Field(default=0.0, description="seconds it spent preparing scenes and frames, prepared or reused")
 
 
 class AssetInfo(BaseModel):

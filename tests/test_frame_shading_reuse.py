@@ -5,7 +5,10 @@ bit-identical to the frame prepared with reuse disabled (``reuse_scene=False``: 
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
+from farm_fixtures import farm_factory  # noqa: F401
 from geometry_kernels import device
 from test_frame_scene_reuse import image_of, sequence
 
@@ -126,3 +129,24 @@ def test_scene_buffers_updated_uploads_the_arrays_whose_bits_changed():
     assert changed_geometry(cs, signed) == []
     signed.triangles = signed.triangles + np.float32(0.5)
     assert changed_geometry(cs, signed) == ["triangles"]
+
+
+# -- through the farm -----------------------------------------------------------------------------------
+def test_a_sequence_job_reports_its_frames_reused_and_prepared_and_its_bvh_work(farm_factory):
+    """Frame 2 changes a material only (reused, its buffers updated), frame 3 moves a box too (a step key:
+    prepared, its BVH refit or built): one worker reports 2 prepared, 1 reused, 2 BVHs made, on the job and
+    in its heartbeat."""
+    move = [{"frame": 1, "value": {"translate": [0, 0, 0]}}, {"frame": 3, "value": {"translate": [0.2, 0.1, 0]}}]
+    tracks = [*MATERIAL_TRACKS, {"target": "shapes[7].transform", "interpolation": "step", "keys": move}]
+    farm = farm_factory(workers=1)
+    farm.wait_workers(1)
+    job = farm.wait_job(farm.client.submit(sequence(tracks, frames=3))["id"])
+    assert job["state"] == "done", job
+    assert (job["frames_prepared"], job["frames_reused"]) == (2, 1), job
+    assert job["bvh_builds"] >= 1 and job["bvh_builds"] + job["bvh_refits"] == 2, job
+    assert job["prepare_seconds"] > 0.0
+    deadline = time.monotonic() + 15  # the heartbeat reports the counters about once a second
+    while (worker := farm.client.workers()[0])["scene_reuses"] < 1 and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert (worker["scene_reuses"], worker["frames_prepared"]) == (1, 2), worker
+    assert worker["prepare_seconds"] >= job["prepare_seconds"] - 1e-6

@@ -18,7 +18,10 @@ job's scene.
   animation builds one BVH per worker (``bvh_builds`` in the heartbeat and
   the job), and a frame whose shapes moved refits it (``bvh_refits``); a
   frame that differs from the previous one only in the camera takes its
-  renderer's device buffers whole (``scene_reuses`` in the heartbeat's hash).
+  renderer's device buffers whole, one whose materials or lights changed
+  uploads only the buffers that did (``scene_reuses``; ``frames_prepared``
+  and ``prepare_seconds`` the others and the time: in the heartbeat and, as
+  ``frames_reused``, ``frames_prepared``, ``prepare_seconds``, the job).
 * Uploads finished tiles from a background thread while the next one
   renders (one upload in flight), so the device does not wait on HTTP; up
   to ``upload_batch_tiles`` finished tiles of a job go in one request (a
@@ -228,7 +231,9 @@ class Worker:
         self.samples_rendered = 0
         self.render_seconds = 0.0
         self._still_bvh_builds = 0
-        self.scene_reuses = 0  # sequence frames that took the previous frame's scene (camera only: worker/frame_renderers.py)
+        self.scene_reuses = 0  # sequence frames that took the previous frame's scene (camera only, or its buffers updated: worker/frame_renderers.py)
+        self.frames_prepared = 0  # scenes and sequence frames prepared in full
+        self.prepare_seconds = 0.0  # every preparation's seconds, summed (reused frames too)
 
     # -- process ----------------------------------------------------------------------
     def install_signals(self) -> None:
@@ -408,6 +413,8 @@ class Worker:
             "bvh_builds": self.geometry.builds + self._still_bvh_builds,
             "bvh_refits": self.geometry.refits,
             "scene_reuses": self.scene_reuses,
+            "frames_prepared": self.frames_prepared,
+            "prepare_seconds": repr(self.prepare_seconds),
         }
 
     def _lease_loop(self) -> None:
@@ -566,6 +573,7 @@ class Worker:
             log.debug("could not record the scene's preparation time (%s)", e)
         self._still_bvh_builds += 1
         self._count_bvh_build(job_id)
+        self._count_preparation(job_id, renderer.prepare_seconds)
         return renderer, tile_grid(scene.film)
 
     def _count_bvh_build(self, job_id: str, refit: bool = False) -> None:
@@ -574,6 +582,18 @@ class Worker:
             self.queue.count_bvh_build(job_id, refit=refit)
         except redis.RedisError as e:
             log.debug("could not count a BVH %s of job %s (%s)", "refit" if refit else "build", job_id, e)
+
+    def _count_preparation(self, job_id: str, seconds: float, reused: bool = False) -> None:
+        """A scene or frame prepared (or reused) for the job: the worker's and the job's figures (statistics too)."""
+        self.prepare_seconds += seconds
+        if reused:
+            self.scene_reuses += 1
+        else:
+            self.frames_prepared += 1
+        try:
+            self.queue.count_preparation(job_id, seconds, reused=reused)
+        except redis.RedisError as e:
+            log.debug("could not count a preparation of job %s (%s)", job_id, e)
 
     def _photon_pass(self, job_id: str, pass_index: int):
         """A pass's photon map, fetched from the API (the renderer loads it once per job)."""
@@ -768,8 +788,10 @@ class Worker:
         """The renderer of the frame a sequence's tile task belongs to (its BVH counted when built)."""
         frame, _ = frames.frame_of(task.tile)
         before, refits, reuses = self.geometry.builds, self.geometry.refits, frames.scene_reuses
+        prepared, seconds = frames.frames_prepared, frames.prepare_seconds
         renderer = frames.renderer(frame)
-        self.scene_reuses += frames.scene_reuses - reuses
+        if frames.scene_reuses > reuses or frames.frames_prepared > prepared:  # (not when the frame's renderer was kept)
+            self._count_preparation(task.job, frames.prepare_seconds - seconds, reused=frames.scene_reuses > reuses)
         if self.geometry.builds > before:
             self._count_bvh_build(task.job)
         if self.geometry.refits > refits:

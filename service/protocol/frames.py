@@ -135,3 +135,13 @@ class Frames:
         key = f"{self.prefix}:job:{job_id}"
         if self.r.exists(key):
             self.r.hincrby(key, "bvh_refits" if refit else "bvh_builds", 1)
+
+    def count_preparation(self, job_id: str, seconds: float, reused: bool = False) -> None:
+        """A worker prepared a frame of this job, or a still's scene (`Job.frames_prepared`), or made a frame from
+        the previous frame's resident scene (`Job.frames_reused`), in ``seconds`` (`Job.prepare_seconds`, summed)."""
+        key = f"{self.prefix}:job:{job_id}"
+        if self.r.exists(key):
+            p = self.r.pipeline(transaction=False)
+            p.hincrby(key, "frames_reused" if reused else "frames_prepared", 1)
+            p.hincrbyfloat(key, "prepare_seconds", float(seconds))
+            p.execute()

@@ -107,6 +107,9 @@ def job_from(h: dict, log: list[str], blocklist: list[str], tiles_hash: dict | N
         frames_done=int(h.get("frames_done") or 0),
         bvh_builds=int(h.get("bvh_builds") or 0),
         bvh_refits=int(h.get("bvh_refits") or 0),
+        frames_prepared=int(h.get("frames_prepared") or 0),
+        frames_reused=int(h.get("frames_reused") or 0),
+        prepare_seconds=float(h.get("prepare_seconds") or 0.0),
     )
 
 
@@ -146,4 +149,7 @@ def worker_from(wid: str, score: float, h: dict, now: float, lease_ms: int, mark
         hung_recoveries=int(h.get("hung_recoveries", 0)),
         bvh_builds=int(h.get("bvh_builds", 0)),
         bvh_refits=int(h.get("bvh_refits", 0)),
+        scene_reuses=int(h.get("scene_reuses", 0)),
+        frames_prepared=int(h.get("frames_prepared", 0)),
+        prepare_seconds=float(h.get("prepare_seconds") or 0.0),
     )
