@@ -84,9 +84,11 @@ def animated(d: dict, kind: str, frames: int) -> dict:
     else:
         d["lights"] = [*d.get("lights", []), {"type": "point", "position": [0.3, 0.6, 0.4], "intensity": [0.5, 0.5, 0.5]}]
         i = len(d["lights"]) - 1
+        intensity = [{"frame": 1, "value": [0.5] * 3}, {**last, "value": [2.0, 1.0, 0.2]}]
+        position = [{"frame": 1, "value": [0.3, 0.6, 0.4]}, {**last, "value": [-0.3, 0.5, 0.4]}]
         tracks = [
-            {"target": f"lights[{i}].intensity", "interpolation": "linear", "keys": [{"frame": 1, "value": [0.5] * 3}, {**last, "value": [2.0, 1.0, 0.2]}]},
-            {"target": f"lights[{i}].position", "interpolation": "linear", "keys": [{"frame": 1, "value": [0.3, 0.6, 0.4]}, {**last, "value": [-0.3, 0.5, 0.4]}]},
+            {"target": f"lights[{i}].intensity", "interpolation": "linear", "keys": intensity},
+            {"target": f"lights[{i}].position", "interpolation": "linear", "keys": position},
         ]
     d["animation"] = {"start": 1, "end": frames, "fps": 24, "tracks": tracks}
     return d

@@ -270,6 +270,7 @@ def test_cli_submit_frames_wait_retry_frame_and_fetch_one_frame(shared_farm, tmp
     assert watched.returncode == 0 and f"{jid} frames" in watched.stderr and "2/2" in watched.stderr, watched.stderr
     status = clfarm("status", jid, env=env)
     assert "frames 2/2 done (frames 2-4x2, 4 tiles each" in " ".join(status.stdout.split()), status.stdout
+    assert "preparation:" in status.stdout and "preparation:" in watched.stderr, (status.stdout, watched.stderr)
     r = shared_farm.client.http.post(f"/v1/jobs/{jid}/frames/3/retry")
     assert r.status_code == 404 and "frame: 3 is not a frame" in r.json()["detail"]
 

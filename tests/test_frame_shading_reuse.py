@@ -14,9 +14,11 @@ from test_frame_scene_reuse import image_of, sequence
 
 RED = [{"frame": 1, "value": [0.9, 0.1, 0.1]}, {"frame": 3, "value": [0.1, 0.9, 0.1]}]
 MATERIAL_TRACKS = [{"target": "materials.red.reflectance", "interpolation": "linear", "keys": RED}]
+INTENSITY = [{"frame": 1, "value": [0.5, 0.5, 0.5]}, {"frame": 3, "value": [2.0, 1.0, 0.2]}]
+POSITION = [{"frame": 1, "value": [0.3, 0.6, 0.4]}, {"frame": 3, "value": [-0.3, 0.5, 0.4]}]
 LIGHT_TRACKS = [
-    {"target": "lights[0].intensity", "interpolation": "linear", "keys": [{"frame": 1, "value": [0.5, 0.5, 0.5]}, {"frame": 3, "value": [2.0, 1.0, 0.2]}]},
-    {"target": "lights[0].position", "interpolation": "linear", "keys": [{"frame": 1, "value": [0.3, 0.6, 0.4]}, {"frame": 3, "value": [-0.3, 0.5, 0.4]}]},
+    {"target": "lights[0].intensity", "interpolation": "linear", "keys": INTENSITY},
+    {"target": "lights[0].position", "interpolation": "linear", "keys": POSITION},
 ]
 
 

@@ -231,7 +231,7 @@ class Worker:
         self.samples_rendered = 0
         self.render_seconds = 0.0
         self._still_bvh_builds = 0
-        self.scene_reuses = 0  # sequence frames that took the previous frame's scene (camera only, or its buffers updated: worker/frame_renderers.py)
+        self.scene_reuses = 0  # sequence frames made from the previous frame's scene (camera only, or buffers updated: frame_renderers)
         self.frames_prepared = 0  # scenes and sequence frames prepared in full
         self.prepare_seconds = 0.0  # every preparation's seconds, summed (reused frames too)
 

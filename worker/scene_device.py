@@ -69,6 +69,7 @@ class SceneBuffers:
         values: dict = {"tri_verts": None}  # (made last, listed first as before)
         for name in list(buffers):
             array, dtype = buffers.pop(name)
+            assert array is not None  # (every array is made here)
             values[name] = _buffer(device, array, dtype)
             del array
         if before_triangles is not None:
