@@ -75,12 +75,28 @@ def test_a_light_keyed_sequence_uploads_the_lights_only_and_every_frame_is_the_r
     assert_shares_geometry(seq, renderers, {"lights", "light_table", "tables"})
 
 
-def test_a_light_and_camera_keyed_sequence_is_reused_too():
-    d = with_point_light(sequence(frames=3))  # the fly-through's camera tracks
-    d["animation"]["tracks"] += LIGHT_TRACKS
-    seq, _, pairs = reused_and_reference(d)
+def test_a_light_emission_and_camera_keyed_sequence_is_reused_too():
+    """The fly-through's camera tracks, the point light's and the ceiling light's emission (a shape's field)."""
+    d = with_point_light(sequence(frames=3))
+    emission = [{"frame": 1, "value": [18.0, 14.0, 7.0]}, {"frame": 3, "value": [4.0, 9.0, 12.0]}]
+    d["animation"]["tracks"] += [*LIGHT_TRACKS, {"target": "shapes[0].emission", "interpolation": "linear", "keys": emission}]
+    seq, renderers, pairs = reused_and_reference(d)
     assert_frames_identical(pairs)
     assert (seq.scene_updates, seq.frames_prepared) == (2, 1)
+    assert {"emissions", "lights", "light_table"} <= set(renderers[-1].scene_buffers.changed)
+
+
+def test_a_material_whose_alpha_mask_changes_prepares_its_frames(caplog):
+    """An alpha cutoff is a material's number, but the geometry core holds the masks: the compiled geometry
+    differs, and the frame is prepared in full (its own BVH: a masked scene's is not shared)."""
+    caplog.set_level("INFO", logger="clfarm.worker")
+    cut = [{"frame": 1, "value": 0.2}, {"frame": 3, "value": 0.8}]
+    d = sequence([{"target": "materials.red.alpha_cutoff", "interpolation": "linear", "keys": cut}], frames=3)
+    d["materials"]["red"]["opacity"] = {"type": "checkerboard", "scale": [4, 4]}
+    seq, _, pairs = reused_and_reference(d)
+    assert_frames_identical(pairs)
+    assert (seq.scene_reuses, seq.frames_prepared) == (0, 3)
+    assert sum("alpha_masks differ from the resident geometry" in r.getMessage() for r in caplog.records) == 2
 
 
 def test_shading_only_compares_the_evaluated_scenes_parts():
