@@ -4,10 +4,9 @@ A sequence's tile task ``n`` is tile ``n % T`` of frame index ``n // T`` (T
 tiles per frame: `service.protocol.frames`). The worker evaluates frame k
 itself (``scene_at(scene, k)``, the one evaluation every still path uses), so
 the farm's frame k is the in-process still render of that scene. Each
-frame's renderer takes its BVH from the worker's `GeometryCache`: a frame
-whose geometry did not move (a material- or light-only animation) builds
-none; only the scene buffers (materials, lights) are uploaded again. A
-frame whose shapes moved refits the resident tree of the same primitives
+frame's renderer takes its BVH from the worker's `GeometryCache` (or the
+previous frame's renderer, below): a frame whose geometry did not move builds
+none. A frame whose shapes moved refits the resident tree of the same primitives
 (worker/resident_geometry.py), or builds one when the refit tree would be too
 slow to trace or the primitives changed.
 Frames are handed out in order, so a couple of renderers in an LRU suffice.
