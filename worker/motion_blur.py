@@ -24,8 +24,9 @@ ellipsoid (a sphere whose transform scales unevenly) is a moving sphere with its
 each step, linear between them (`moving_spheres`). A moving disk's centre and half-axes are
 carried to each step as its bounding square's triangles would be, linear between them
 (`moving_disks`); its square's triangles keep their motion rows for shading (`motion_table`).
-What else might move over the shutter (emitters) the contract refuses
-(`timeline.shutter_problems`).
+An emitting triangle shape, disk or sphere moves so too, and light sampling takes its points from the same
+segment words at the sample's time (worker/light_motion.py). What else might move over the shutter (an emitting
+ellipsoid) the contract refuses (`timeline.shutter_problems`).
 """
 
 from __future__ import annotations

@@ -52,6 +52,7 @@ from .bvh.ellipsoids import Ellipsoids, MovingSpheres
 from .bvh.moving_triangles import MovingTriangles
 from .fresnel_diffuse import diffuse_fresnel_reflectance
 from .geometry import find_parallelograms
+from .light_motion import light_motion
 from .motion_blur import Ends, camera_motion, motion_table, moving_disks, moving_spheres, moving_triangles, shutter_steps
 from .rough_coat_transmittance import RES as ROUGH_COAT_RES
 from .rough_coat_transmittance import RoughCoat, rough_plastic_coat
@@ -146,12 +147,23 @@ class CompiledScene:
     # colours' in tri_normals, and each triangle's first row among them (-1: still), or None when none moves
     tri_motion: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 4), np.float32))
     motion_rows: np.ndarray | None = None
+    # (r, 4) float32: the light motion table of the emitters that move over the shutter (worker/light_motion.py),
+    # after the records in the lights buffer (`light_buffer`)
+    light_motion: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))
 
     @property
     def has_motion(self) -> bool:
-        """Whether a triangle moves while the shutter is open: programs need -DSCENE_MOTION (its normals at the ray's
-        time: kernels/scene/scene_data.cl surface_at_time)."""
-        return self.motion_rows is not None
+        """Whether a triangle or an emitter moves while the shutter is open: programs need -DSCENE_MOTION (its
+        normals at the ray's time: kernels/scene/scene_data.cl surface_at_time; a moving light sampled at the
+        sample's time: kernels/lights/light.cl)."""
+        return self.motion_rows is not None or bool(len(self.light_motion))
+
+    @property
+    def light_buffer(self) -> np.ndarray:
+        """The lights buffer (float4 rows): the records, then the light motion table."""
+        if not len(self.light_motion):
+            return self.lights
+        return np.concatenate([self.lights.reshape(-1, 4), self.light_motion]).astype(np.float32)
 
     @property
     def has_surface_maps(self) -> bool:
@@ -774,6 +786,12 @@ def compile_scene(
     if on_geometry is not None:  # the BVH can start: what follows is shading data
         on_geometry(GeometryInput(triangles, spheres_a, pairs, ellipsoids, moving, moving_tris, alpha_masks, disks))
     lights, power = _lights(scene, triangles, tri_info, spheres_a, sphere_info_a, emissions_a, envmap, disks)
+    # emitters that move over the shutter: their geometry at the steps, for light sampling at a sample's time
+    moved = light_motion(lights, moving_tris, disks, moving)
+    mean = np.isfinite(moved.mean_area)
+    if mean.any():  # picked for their power at their mean area over the steps
+        frame_area = lights[mean, 1, 3].astype(np.float64)
+        power[mean] = np.where(frame_area > 0, power[mean] * moved.mean_area[mean] / np.where(frame_area > 0, frame_area, 1.0), power[mean])
     env = -1
     for i, rec in enumerate(lights):
         if int(rec[0, 0]) == LIGHT_ENVIRONMENT:
@@ -831,6 +849,7 @@ def compile_scene(
         moving_triangles=moving_tris,
         tri_motion=tri_motion,
         motion_rows=motion_rows,
+        light_motion=moved.rows,
         ellipsoids=ellipsoids,
         disks=disks,
     )

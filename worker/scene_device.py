@@ -39,7 +39,7 @@ def scene_options(cs: CompiledScene) -> tuple[str, ...]:
 class SceneArgs(list):
     """The SCENE_DATA_PARAMS values (a list), with ``build_options``: -DSCENE_MAPS where a
     material has surface maps (kernels/scene/scene_data.cl: material_apply_maps), -DMICROFACET_GGX_ONLY
-    where no material is Beckmann (kernels/bsdfs/microfacet.cl), -DSCENE_MOTION where a triangle moves while the
+    where no material is Beckmann (kernels/bsdfs/microfacet.cl), -DSCENE_MOTION where a triangle or an emitter moves while the
     shutter is open (kernels/scene/scene_data.cl: surface_at_time)."""
 
     build_options: tuple[str, ...] = ()
@@ -66,7 +66,7 @@ class SceneBuffers:
             "sphere_info": (cs.sphere_info, np.int32),
             "materials": (np.concatenate([cs.materials, cs.material_maps, cs.coat_tables]), np.float32),
             "emissions": (cs.emissions, np.float32),
-            "lights": (cs.lights, np.float32),
+            "lights": (cs.light_buffer, np.float32),
             "light_table": (cs.light_table, np.float32),
             "tri_ng": (cs.tri_ng, np.float32),
             "tables": (cs.lane_tables, np.float32),

@@ -36,6 +36,14 @@
 #else
 #define PATH_NEE 1
 #endif
+// PATH_NEE_ONLY (tests): light sampling alone past the camera ray, no MIS: an emitter that a BSDF-sampled ray
+// meets counts 0 and a light sample weight 1, the estimator of the light-sampling pdfs alone (as PATH_BSDF_ONLY
+// is of the BSDF's: the two must agree).
+#ifdef PATH_NEE_ONLY
+#define PATH_MIS 0
+#else
+#define PATH_MIS 1
+#endif
 
 inline lf power_heuristic(lf a, lf b) {
     lf a2 = a * a, b2 = b * b;
@@ -269,7 +277,7 @@ __kernel void path_trace(
                     Le = envmap_eval(&env_img, d);
                     lpdf = env_pmf * envmap_pdf(&env_img, d);
                 }
-                const lf w = (prev_delta | LMASK(!PATH_NEE)) ? LF(1.0f) : power_heuristic(prev_pdf, lpdf);
+                const lf w = (prev_delta | LMASK(!PATH_NEE)) ? LF(1.0f) : (PATH_MIS ? power_heuristic(prev_pdf, lpdf) : LF(0.0f));
                 L = v3_sel(miss, v3_add(L, v3_scale(v3_mul(beta, Le), w)), L);
             }
         }
@@ -302,7 +310,7 @@ __kernel void path_trace(
                 lf w = LF(1.0f);
                 const li mis = emits & !prev_delta & (s.light >= 0) & LMASK(PATH_NEE);
                 if (lany(mis))
-                    w = mis ? power_heuristic(prev_pdf, light_pdf_at(&sd, mis ? s.light : LI(0), prev_p, s.p, s.ng)) : w;
+                    w = mis ? (PATH_MIS ? power_heuristic(prev_pdf, light_pdf_at(&sd, mis ? s.light : LI(0), prev_p, s.p, s.ng, time)) : LF(0.0f)) : w;
                 L = v3_sel(emits, v3_add(L, v3_scale(v3_mul(beta, Le), w)), L);
             }
             live &= depth + 1 < max_depth;
@@ -347,12 +355,12 @@ __kernel void path_trace(
                 LightSample ls;
                 lv3 wi_l, f, so, sdir;
                 lf stmax;
-                const li ok = nee & nee_sample(&sd, &m, s.p, ng, tt, tb, ns, wo_l, through, u.choose_light, u.light,
+                const li ok = nee & nee_sample(&sd, &m, s.p, ng, tt, tb, ns, wo_l, through, time, u.choose_light, u.light,
                                                &ls, &wi_l, &f, &so, &sdir, &stmax);
                 if (lany(ok)) {
                     lf w = LF(1.0f);
                     const li mis = ok & !ls.delta;
-                    if (lany(mis)) w = mis ? power_heuristic(ls.pdf, bsdf_pdf(&m, wo_l, wi_l)) : w;
+                    if (lany(mis)) w = mis ? (PATH_MIS ? power_heuristic(ls.pdf, bsdf_pdf(&m, wo_l, wi_l)) : LF(1.0f)) : w;
                     const lv3 c = v3_scale(v3_mul(v3_mul(beta, f), ls.Le), w / ls.pdf);
                     shadow_push(&sq, lane_bits(ok), so, sdir, stmax, time, c, item);
                     if (sq.n >= LANES) shadow_trace(&sq, &geo, packet_mode, out_radiance);

@@ -409,7 +409,7 @@ __kernel void photon_gather(
             LightSample ls;
             float3 wi_l, f;
             Ray shadow;
-            if (use_nee && nee_sample(&sd, &m, s.p, ng, tt, tb, ns, wo_l, 0, u1d.x, sampler_next_2d(&smp), &ls, &wi_l, &f,
+            if (use_nee && nee_sample(&sd, &m, s.p, ng, tt, tb, ns, wo_l, 0, 0.0f, u1d.x, sampler_next_2d(&smp), &ls, &wi_l, &f,
                                       &shadow.o, &shadow.d, &shadow.tmax) &&
                 !scene_occluded(&geo, &shadow))
                 L += beta * f * ls.Le / ls.pdf;

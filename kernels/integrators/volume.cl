@@ -192,7 +192,7 @@ inline float3 surface_radiance(const SceneGeometry* geo, const SceneData* sd, co
     LightSample ls;
     float3 wi_l, f;
     Ray shadow;
-    if (nee_sample(sd, &m, s->p, ng, tt, tb, ns, wo_l, 0, u1d.x, u2, &ls, &wi_l, &f, &shadow.o, &shadow.d, &shadow.tmax) &&
+    if (nee_sample(sd, &m, s->p, ng, tt, tb, ns, wo_l, 0, 0.0f, u1d.x, u2, &ls, &wi_l, &f, &shadow.o, &shadow.d, &shadow.tmax) &&
         !scene_occluded(geo, &shadow)) {
         float dl = length(shadow.d);
         L += f * ls.Le / ls.pdf * volume_transmittance(vm, shadow.o, shadow.d / dl, shadow.tmax * dl);

@@ -130,6 +130,75 @@ inline lv4 light_sphere(const SceneData* sd, li light, li index) {
     return gather_f4(sd->spheres, index);
 }
 
+#ifdef SCENE_MOTION
+// Moving emitters (PRIM_FLAG_MOVING in the light's flags; built with -DSCENE_MOTION only, so that still lights
+// keep their code and bits). The light's geometry at the sample's time comes from the light motion table
+// (kernels/layout/lights.py: rows after the records, worker/light_motion.py), the very words the BVH's segment
+// records interpolate: at time u its segment is the one whose float32 [t_lo, t_hi) holds u (found by direct index
+// j = floor(u (K - 1)), then one step down or up where rounding put u across a bound), and the geometry is
+// start + s change at the segment's own time s = (u - t_lo) / (t_hi - t_lo), as the intersectors form it.
+inline li light_motion_row(const SceneData* sd, li light, lf time, li moving, li rows, lf* s) {
+    const lv4 m = gather_f4(sd->lights, LIGHT_REC_FLOAT4S * (moving ? light : LI(0)) + LIGHT_REC_MOTION / 4);
+    const li segs = moving ? lf_to_li(m.y) : LI(1);
+    li j = lf_to_li(time * li_to_lf(segs));
+    j = j > segs - 1 ? segs - 1 : j;
+    j = j < 0 ? LI(0) : j;
+    const li first = moving ? lf_as_li(m.x) : LI(0);
+    li row = first + rows * j;
+    lv4 iv = gather_f4(sd->lights, row);  // (t_lo, t_hi, 1 / width, 0)
+    const li down = moving & (time < iv.x) & (j > 0);
+    const li up = moving & (time >= iv.y) & (j < segs - 1);
+    if (lany(down | up)) {
+        row = down ? row - rows : (up ? row + rows : row);
+        iv = gather_f4(sd->lights, row);
+    }
+    *s = (time - iv.x) * iv.z;
+    return row;
+}
+
+// A moving triangle's (p0, e1, e2) or a moving disk's (c, a, b) at `time` (lanes `moving`).
+inline void light_moving_surface(const SceneData* sd, li light, lf time, li moving, lv3* g0, lv3* g1, lv3* g2) {
+    lf s;
+    const li r = light_motion_row(sd, light, time, moving, LI(LIGHT_MOTION_SURFACE_ROWS), &s);
+    *g0 = v3_add(gather_f3(sd->lights, r + 1), v3_scale(gather_f3(sd->lights, r + 4), s));
+    *g1 = v3_add(gather_f3(sd->lights, r + 2), v3_scale(gather_f3(sd->lights, r + 5), s));
+    *g2 = v3_add(gather_f3(sd->lights, r + 3), v3_scale(gather_f3(sd->lights, r + 6), s));
+}
+
+// A moving sphere's (centre, radius) at `time` (lanes `moving`): as geometry/ellipsoid_intersector.cl forms it.
+inline lv4 light_moving_sphere(const SceneData* sd, li light, lf time, li moving) {
+    lf s;
+    const li r = light_motion_row(sd, light, time, moving, LI(LIGHT_MOTION_SPHERE_ROWS), &s);
+    const lv4 a = gather_f4(sd->lights, r + 1), b = gather_f4(sd->lights, r + 2);  // (c0, r0), (dc, r1)
+    return v4(a.x + s * b.x, a.y + s * b.y, a.z + s * b.z, a.w + s * (b.w - a.w));
+}
+
+// A uniform point p on moving emitter `light` (a triangle or a disk, `disk` the disk lanes) at `time`, its unit
+// normal n (the emitting side: the still light's, e1 x e2 or a x b) and its area there (a turn's chord or a scale
+// changes it: the pdf is 1 / area at the time).
+inline void light_moving_point(const SceneData* sd, li light, li disk, lf time, li moving, lv2 u, lv3* p, lv3* n, lf* area) {
+    lv3 g0, g1, g2;
+    light_moving_surface(sd, light, time, moving, &g0, &g1, &g2);
+    const lv3 c = v3_cross(g1, g2);
+    const lf len = v3_length(c);
+    *n = v3_scale(c, 1.0f / len);
+    const lv2 b = square_to_uniform_triangle(u);
+    const lv3 tp = v3_add(g0, v3_add(v3_scale(g1, b.x), v3_scale(g2, b.y)));
+    const lv2 xy = square_to_disk_concentric(u);
+    const lv3 dp = v3_add(g0, v3_add(v3_scale(g1, xy.x), v3_scale(g2, xy.y)));
+    *p = v3_sel(disk, dp, tp);
+    *area = disk ? PI_F * len : 0.5f * len;
+}
+
+// The area at `time` of moving emitter `light` (a triangle or a disk, `disk` the disk lanes).
+inline lf light_moving_area(const SceneData* sd, li light, li disk, lf time, li moving) {
+    lv3 g0, g1, g2;
+    light_moving_surface(sd, light, time, moving, &g0, &g1, &g2);
+    const lf len = v3_length(v3_cross(g1, g2));
+    return disk ? PI_F * len : 0.5f * len;
+}
+#endif
+
 // A uniform point on the emitting triangle of light `light` (triangle `tri`) and its
 // unit normal (the emitting side). Shared by next-event estimation and photon emission.
 inline void light_triangle_point(const SceneData* sd, li light, li tri, lv2 u, lv3* p, lv3* n) {
@@ -147,17 +216,33 @@ inline lf sphere_cone_pdf(lv3 x, lv4 sph) {
     return 1.0f / (TWO_PI_F * one_minus_cos);
 }
 
-// Solid-angle pdf (times pmf) of reaching emitter `light` at point p (normal n) from x.
-inline lf light_pdf_at(const SceneData* sd, li light, lv3 x, lv3 p, lv3 n) {
+// Solid-angle pdf (times pmf) of reaching emitter `light` at point p (normal n) from x, at the sample's `time`
+// over the shutter (a moving emitter's area and sphere cone are those at the time; still lights ignore it).
+inline lf light_pdf_at(const SceneData* sd, li light, lv3 x, lv3 p, lv3 n, lf time) {
     const LightHead h = light_head(sd, light);
+    lf area = h.area;
+#ifdef SCENE_MOTION
+    const li moving = (h.flags & PRIM_FLAG_MOVING) != 0;
+    const li msurf = moving & ((h.type == LIGHT_TRIANGLE) | (h.type == LIGHT_DISK));
+    if (lany(msurf)) area = msurf ? light_moving_area(sd, light, h.type == LIGHT_DISK, time, msurf) : area;
+#endif
     lv3 d = v3_sub(p, x);
     lf d2 = v3_dot(d, d);
     lf cosl = lf_abs(v3_dot(n, d)) * lf_rsqrt(d2);
-    lf area_pdf = cosl > 0.0f ? h.pmf * d2 / (h.area * cosl) : LF(0.0f);
+    lf area_pdf = cosl > 0.0f ? h.pmf * d2 / (area * cosl) : LF(0.0f);
     lf pdf = (h.type == LIGHT_TRIANGLE) | (h.type == LIGHT_DISK) ? area_pdf : LF(0.0f);
     li sph = h.type == LIGHT_SPHERE;
     if (lany(sph)) {
         lv4 s = light_sphere(sd, light, sph ? h.index : LI(0));
+#ifdef SCENE_MOTION
+        const li msph = moving & sph;
+        if (lany(msph)) {
+            const lv4 ms = light_moving_sphere(sd, light, time, msph);
+            s = v4(msph ? ms.x : s.x, msph ? ms.y : s.y, msph ? ms.z : s.z, msph ? ms.w : s.w);
+            const lf ar = 4.0f * PI_F * ms.w * ms.w;
+            area_pdf = msph ? (cosl > 0.0f ? h.pmf * d2 / (ar * cosl) : LF(0.0f)) : area_pdf;
+        }
+#endif
         lv3 dc = v3_sub(v4_xyz(s), x);
         li outside = v3_dot(dc, dc) > s.w * s.w * 1.0001f;
         lf sp = outside ? h.pmf * sphere_cone_pdf(x, s) : area_pdf;
@@ -198,8 +283,9 @@ inline float3 environment_radiance(const SceneData* sd) {
     return sd->lights[LIGHT_REC_FLOAT4S * sd->env_light + LIGHT_REC_LE / 4].xyz;
 }
 
-// One light sample seen from x; returns the mask of lanes with a sample.
-inline li light_sample(const SceneData* sd, lv3 x, lf u_sel, lv2 u, LightSample* ls) {
+// One light sample seen from x at the sample's `time` over the shutter (a moving emitter is sampled where it is
+// then; still lights ignore it); returns the mask of lanes with a sample.
+inline li light_sample(const SceneData* sd, lv3 x, lf time, lf u_sel, lv2 u, LightSample* ls) {
     ls->wi = ls->Le = v3_splat(LF(0.0f));
     ls->dist = LF(0.0f);
     ls->pdf = LF(0.0f);
@@ -219,6 +305,7 @@ inline li light_sample(const SceneData* sd, lv3 x, lf u_sel, lv2 u, LightSample*
     li is = (type == LIGHT_TRIANGLE) | (type == LIGHT_DISK);
     if (lany(is)) {
         lv3 tp, tn, dp, dn;
+        lf area = hd.area;
         light_triangle_point(sd, light, is ? index : LI(0), u, &tp, &tn);
         const li disk = type == LIGHT_DISK;
         if (lany(disk)) {
@@ -226,17 +313,37 @@ inline li light_sample(const SceneData* sd, lv3 x, lf u_sel, lv2 u, LightSample*
             tp = v3_sel(disk, dp, tp);
             tn = v3_sel(disk, dn, tn);
         }
+#ifdef SCENE_MOTION
+        const li moving = is & ((flags & PRIM_FLAG_MOVING) != 0);
+        if (lany(moving)) {
+            lv3 mp, mn;
+            lf marea;
+            light_moving_point(sd, light, disk, time, moving, u, &mp, &mn, &marea);
+            tp = v3_sel(moving, mp, tp);
+            tn = v3_sel(moving, mn, tn);
+            area = moving ? marea : area;
+        }
+#endif
         lv3 d = v3_sub(tp, x);
         lf d2 = v3_dot(d, d);
         lf cosl = lf_abs(v3_dot(tn, d)) * lf_rsqrt(d2);
         p = v3_sel(is, tp, p);
         n = v3_sel(is, tn, n);
-        pdf = is ? pmf * d2 / (hd.area * cosl) : pdf;
+        pdf = is ? pmf * d2 / (area * cosl) : pdf;
         ok &= !is | (cosl > 0.0f);
     }
     is = type == LIGHT_SPHERE;
     if (lany(is)) {
         lv4 sph = light_sphere(sd, light, is ? index : LI(0));
+        lf sarea = hd.area;
+#ifdef SCENE_MOTION
+        const li moving = is & ((flags & PRIM_FLAG_MOVING) != 0);
+        if (lany(moving)) {
+            const lv4 ms = light_moving_sphere(sd, light, time, moving);
+            sph = v4(moving ? ms.x : sph.x, moving ? ms.y : sph.y, moving ? ms.z : sph.z, moving ? ms.w : sph.w);
+            sarea = moving ? 4.0f * PI_F * ms.w * ms.w : sarea;
+        }
+#endif
         lv3 centre = v4_xyz(sph);
         lv3 dc = v3_sub(centre, x);
         lf dc2 = v3_dot(dc, dc);
@@ -274,7 +381,7 @@ inline li light_sample(const SceneData* sd, lv3 x, lf u_sel, lv2 u, LightSample*
             lf d2 = v3_dot(d, d);
             lf cosl = lf_abs(v3_dot(un, d)) * lf_rsqrt(d2);
             sn = v3_sel(outside, sn, un);
-            spdf = outside ? spdf : pmf * d2 / (hd.area * cosl);
+            spdf = outside ? spdf : pmf * d2 / (sarea * cosl);
             sok = outside | (cosl > 0.0f);
         }
         lv3 sp = v3_madd(centre, sn, r);
@@ -362,15 +469,15 @@ inline void light_shadow_ray(lv3 p, lv3 ng, const LightSample* ls, lv3* o, lv3* 
 }
 
 // Next-event estimation up to the shadow test: a light sample from surface point
-// p (frame tt, tb, ns; geometric normal ng on wo's side), the BSDF value f
+// p (frame tt, tb, ns; geometric normal ng on wo's side) at the sample's time over the shutter, the BSDF value f
 // (cosine included) toward it and its shadow ray. Returns the lanes whose
 // sample can contribute (above both the shading and the geometric surface, f > 0).
 // Lanes in `through` (a transmitting, non-delta BSDF) also take samples below
 // the surface (below both normals), so that a point, spot or sun light is seen
 // through rough glass: BSDF sampling can never reach a delta light.
 inline li nee_sample(const SceneData* sd, const Material* m, lv3 p, lv3 ng, lv3 tt, lv3 tb, lv3 ns, lv3 wo_l,
-                     li through, lf u_sel, lv2 u, LightSample* ls, lv3* wi_l, lv3* f, lv3* so, lv3* sdir, lf* stmax) {
-    li ok = light_sample(sd, p, u_sel, u, ls) & (ls->pdf > 0.0f);
+                     li through, lf time, lf u_sel, lv2 u, LightSample* ls, lv3* wi_l, lv3* f, lv3* so, lv3* sdir, lf* stmax) {
+    li ok = light_sample(sd, p, time, u_sel, u, ls) & (ls->pdf > 0.0f);
     *wi_l = to_local(ls->wi, tt, tb, ns);
     // Reject directions on the wrong side of the true surface (shading-normal leaks).
     const lf gz = v3_dot(ls->wi, ng);

@@ -659,7 +659,9 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     shutter, exactly those the worker renders between (`shutter_keys.camera_keys`), must be valid cameras whose
     chords pass through no degenerate one (refused by camera.shutter, naming the frame); of the shapes that move
     while the shutter is open, spheres and ellipsoids, disks and triangle shapes (meshes, rectangles, quads, boxes,
-    tessellated shapes), not emitters: those are refused by their field, at the first frame where they move."""
+    tessellated shapes), emitting ones too, except an emitting ellipsoid (`motion_problem`): refused by its field,
+    at the first frame where it moves. The photon, bdpt and volume integrators start light paths at a light point
+    without a time: an open shutter with them is refused by camera.shutter."""
     from .shutter_keys import camera_keys, frames_to_check  # it reads the tracks through this module
 
     if not shutter_open(scene):
@@ -695,11 +697,10 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
 
 
 def motion_problem(s0, s1) -> str | None:
-    """Why the shape cannot move from s0 (the shutter's open) to s1 (its close), or None."""
-    if s0.type != "sphere":  # its triangles (a disk: its centre and axes) move linearly between steps (worker/motion_blur.py)
-        if s0.is_emitter() or s1.is_emitter():
-            return f"an emitting {s0.type} moves while the shutter is open; moving lights are not blurred (yet)"
-        return None
-    if s0.is_emitter():  # (an ellipsoid moves as a sphere does, with its map: worker/motion_blur.py moving_spheres)
-        return "an emitting sphere moves while the shutter is open; moving lights are not blurred (yet)"
+    """Why the shape cannot move from s0 (the shutter's open) to s1 (its close), or None. Triangle shapes, disks,
+    spheres and ellipsoids move (worker/motion_blur.py), emitting ones too: next-event estimation samples them at
+    the sample's time (worker/light_motion.py); an emitting ellipsoid has no light sampling of its own shape (a
+    still one is sampled as its bounding sphere), so it may not move."""
+    if s0.type == "sphere" and (s0.is_emitter() or s1.is_emitter()) and (s0.is_ellipsoid() or s1.is_ellipsoid()):
+        return "an emitting ellipsoid (a sphere scaled unevenly) moves while the shutter is open; it is not sampled as a moving light"
     return None
