@@ -1,0 +1,265 @@
+"""Emitters that move while the shutter is open (worker/light_motion.py, kernels/lights/light.cl: a moving light
+sampled at the sample's time from the same segment words the BVH interpolates).
+
+* A light sample at a random time lies on the emitter where it is then (float64 brute force over the
+  piecewise-linear motion between the scene's own shapes at the time steps, not on the frame's emitter), its pdf
+  is the area (disk, triangle) or cone (sphere) pdf of the emitter at that time, `light_pdf_at` at the point says
+  the same, and its shadow ray through the scene's BVH at that time is not occluded by the emitter itself.
+* A moving, growing emitting disk and sphere over a diffuse floor converge to the average of stills; light
+  sampling alone (PATH_NEE_ONLY) and BSDF sampling alone (PATH_BSDF_ONLY) agree, and so does their MIS (the
+  default); tiled == untiled.
+* A still emitter with the shutter open (a moving shape beside it) renders the bits of the closed shutter.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import kernels
+from service.scene import validate_scene
+from service.scene.timeline import scene_at, scene_at_time
+from tests.image_blocks import blocks
+from tests.motion_stills import FRAME, block_error
+from tests.test_lights_closed_form import render
+from tests.test_motion_disks import q_axis
+from worker.motion_blur import shutter_steps
+from worker.render import SceneRenderer, render_frame
+from worker.scene_compile import _disk_square
+
+
+def over_a_floor(shape: dict, spp: int, shutter=(-0.5, 0.5), tile: int = 32, seed: int = 5, size: int = 32) -> dict:
+    """Frames 1–3 of the emitter ``shape`` sliding 1.2 a frame along x and growing (scale 1 + 0.6 (f − 2)) above a
+    diffuse floor, the scene's only light; the camera looks down at the floor's pool of light."""
+    keys = [{"frame": f, "value": {"translate": [1.2 * (f - 2), 0, 0.7], "scale": 1 + 0.6 * (f - 2)}} for f in (1, 2, 3)]
+    floor = {"type": "rectangle", "transform": [{"scale": 3}], "material": {"type": "diffuse", "reflectance": 0.8}}
+    return {
+        "camera": {"eye": [0, -2.2, 3.2], "target": [0, 0, 0.2], "fov": 48, "shutter": {"open": shutter[0], "close": shutter[1]}},
+        "film": {"width": size, "height": size, "tile_size": tile, "filter": {"type": "box", "radius": 0.5}},
+        "integrator": {"type": "path", "spp": spp, "max_depth": 2, "seed": seed},
+        "shapes": [shape, floor],
+        "animation": {"start": 1, "end": 3, "tracks": [{"target": "shapes[0].transform", "keys": keys}]},
+    }
+
+
+DARK = {"type": "diffuse", "reflectance": 0.0}
+DISK = {"type": "disk", "radius": 0.4, "emission": [5, 5, 5], "flip_normals": True, "material": DARK}
+SPHERE = {"type": "sphere", "radius": 0.25, "emission": [5, 5, 5], "material": DARK}
+# a rectangle turning about an oblique axis as it slides: its normal and (chord) area change with the time
+RECTANGLE = {"type": "rectangle", "emission": [5, 5, 5], "flip_normals": True, "material": DARK}
+
+
+def turning(shape: dict) -> dict:
+    """`over_a_floor` of ``shape`` turning 60° a frame about an oblique axis as it slides (size 0.3)."""
+    d = over_a_floor(shape, 4)
+    d["animation"]["tracks"][0]["keys"] = [
+        {"frame": f, "value": {"translate": [1.2 * (f - 2), 0, 0.7], "rotate": q_axis(60 * (f - 2), (0.3, 0.8, 0.5)), "scale": 0.3}}
+        for f in (1, 2, 3)
+    ]
+    return d
+
+
+SAMPLE = r"""
+#define LANES 1
+#include "lights/light.cl"
+#include "geometry/scene_intersect.cl"
+// light samples from x (xyz, its time in w) with the numbers u (selection, then the 2d sample); out: the point
+// (w: 1 where sampled), (pdf, occluded by the scene at the time, 0, 0)
+__kernel void sample_at(GEOMETRY_PARAMS, SCENE_DATA_PARAMS, __global const float4* x, __global const float4* u, int n,
+                        __global float4* out_p, __global float4* out_w) {
+    const int i = get_global_id(0);
+    if (i >= n) return;
+    const SceneGeometry g = scene_geometry(GEOMETRY_PARAMS_ARGS);
+    const SceneData sd = scene_data(SCENE_DATA_PARAMS_ARGS);
+    LightSample ls;
+    const float time = x[i].w;
+    const int ok = light_sample(&sd, x[i].xyz, time, u[i].x, (float2)(u[i].y, u[i].z), &ls);
+    float3 o, d;
+    float tmax;
+    light_shadow_ray(x[i].xyz, ls.wi, &ls, &o, &d, &tmax);
+    const int occ = ok ? bvh_occluded_at(g.nodes, g.prims, g.root, o, d, tmax, time) : 0;
+    out_p[i] = (float4)(x[i].xyz + ls.wi * ls.dist, ok ? 1.0f : 0.0f);
+    out_w[i] = (float4)(ls.pdf, occ ? 1.0f : 0.0f, 0.0f, 0.0f);
+}
+// light_pdf_at of light `light` at p (xyz) with normal nrm from x (xyz, time in w)
+__kernel void pdf_at(SCENE_DATA_PARAMS, __global const float4* x, __global const float4* p, __global const float4* nrm,
+                     int light, int n, __global float* out) {
+    const int i = get_global_id(0);
+    if (i >= n) return;
+    const SceneData sd = scene_data(SCENE_DATA_PARAMS_ARGS);
+    out[i] = light_pdf_at(&sd, light, x[i].xyz, p[i].xyz, nrm[i].xyz, x[i].w);
+}
+"""
+
+
+def _run(r: SceneRenderer, prelude: str, name: str, args: list, n: int, outs: list[np.ndarray]) -> None:
+    import pyopencl as cl
+
+    dev = r.device
+    mf = cl.mem_flags
+    options = tuple(r.scene_buffers.kernel_args.build_options) + tuple(r.device_geometry.kernel_args.build_options)
+    prog = dev.program(kernels.source_from_text(SAMPLE, prelude), tuple(dict.fromkeys(options)))
+    bufs = [cl.Buffer(dev.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a, np.float32)) if isinstance(a, np.ndarray) else a for a in args]
+    out_b = [cl.Buffer(dev.ctx, mf.WRITE_ONLY, o.nbytes) for o in outs]
+    cl.Kernel(prog, name)(dev.queue, (dev.global_size(n),), (dev.local_size,), *bufs, np.int32(n), *out_b)
+    for o, b in zip(outs, out_b, strict=True):
+        cl.enqueue_copy(dev.queue, o, b)
+    dev.queue.finish()
+
+
+def surface_at(scene, i: int, u: np.ndarray, kind: str) -> tuple[np.ndarray, ...]:
+    """Shape i at the fractions ``u`` of the shutter, float64, linear between the scene's own shapes at the time
+    steps (what the BVH intersects): a rectangle's or disk's (c, a, b) (p = c + x a + y b), a sphere's (c, r)."""
+    steps = shutter_steps(scene)
+    assert steps is not None
+    times = steps.times
+    shapes = [scene_at_time(scene, FRAME - 0.5 + float(t)).shapes[i] for t in times]
+    if kind == "sphere":
+        geo = [np.array([*s.world_center_radius()[0], s.world_center_radius()[1]], np.float64) for s in shapes]
+    elif kind == "disk":
+        geo = [np.concatenate([np.asarray(v, np.float64) for v in _disk_square(s)[2]]) for s in shapes]
+    else:
+        geo = [np.concatenate([(m := s.matrix())[:3, 3], m[:3, 0], m[:3, 1]]) for s in shapes]
+    g = np.stack(geo)
+    j = np.clip(np.floor(u * (len(times) - 1)).astype(int), 0, len(times) - 2)
+    f = (u - times[j]) / (times[j + 1] - times[j])
+    at = g[j] + f[:, None] * (g[j + 1] - g[j])
+    return (at[:, :3], at[:, 3]) if kind == "sphere" else (at[:, :3], at[:, 3:6], at[:, 6:9])
+
+
+def off_surface(pts: np.ndarray, geo: tuple[np.ndarray, ...], kind: str) -> np.ndarray:
+    """How far each point is from the emitter ``geo`` (`surface_at`): off its plane or sphere, or (flat ones) outside
+    its outline (local x² + y² > 1, |x| or |y| > 1: measured by how far out, times the axes' size)."""
+    if kind == "sphere":
+        c, rad = geo
+        return np.abs(np.linalg.norm(pts - c, axis=1) - rad)
+    c, a, b = geo
+    nrm = np.cross(a, b)
+    nrm /= np.linalg.norm(nrm, axis=1)[:, None]
+    q = pts - c
+    gram = [np.einsum("ij,ij->i", u, v) for u, v in ((a, a), (a, b), (b, b))]
+    qa, qb = np.einsum("ij,ij->i", q, a), np.einsum("ij,ij->i", q, b)
+    det = gram[0] * gram[2] - gram[1] ** 2
+    lx, ly = (gram[2] * qa - gram[1] * qb) / det, (gram[0] * qb - gram[1] * qa) / det
+    out = np.hypot(lx, ly) - 1 if kind == "disk" else np.maximum(np.abs(lx), np.abs(ly)) - 1
+    return np.abs(np.einsum("ij,ij->i", q, nrm)) + np.maximum(out, 0.0) * np.sqrt(gram[0])
+
+
+def emitter_pdf(xs: np.ndarray, pts: np.ndarray, geo: tuple[np.ndarray, ...], kind: str) -> np.ndarray:
+    """The solid-angle pdf of a light sample at ``pts`` seen from ``xs`` of the emitter ``geo`` at its time: uniform in
+    the cone of a sphere, uniform over the area of a disk or rectangle (two triangle lights of equal area and pmf)."""
+    if kind == "sphere":
+        c, rad = geo
+        return 1.0 / (2 * np.pi * (1 - np.sqrt(1 - rad**2 / np.sum((c - xs) ** 2, axis=1))))
+    c, a, b = geo
+    n = np.cross(a, b)
+    area = np.linalg.norm(n, axis=1) * (np.pi if kind == "disk" else 4.0)
+    d = pts - xs
+    d2 = np.sum(d * d, axis=1)
+    cosl = np.abs(np.einsum("ij,ij->i", d, n)) / (np.sqrt(d2) * np.linalg.norm(n, axis=1))
+    return d2 / (cosl * area)
+
+
+def surface_normal(pts: np.ndarray, geo: tuple[np.ndarray, ...], kind: str) -> np.ndarray:
+    if kind == "sphere":
+        return (pts - geo[0]) / np.linalg.norm(pts - geo[0], axis=1)[:, None]
+    n = np.cross(geo[1], geo[2])
+    return n / np.linalg.norm(n, axis=1)[:, None]
+
+
+@pytest.mark.parametrize("tables", [True, False], ids=["lane_tables", "records"])
+@pytest.mark.parametrize("kind", ["disk", "sphere", "rectangle"])
+def test_a_light_sample_at_a_random_time_lies_on_the_moved_emitter(kind, tables):
+    d = turning(RECTANGLE) if kind == "rectangle" else over_a_floor(DISK if kind == "disk" else SPHERE, 4)
+    d["shapes"] = d["shapes"][:1]  # the emitter alone: every occluded shadow ray would be its own
+    scene = scene_at(validate_scene(d), FRAME)
+    r = SceneRenderer(scene)
+    assert r.compiled.has_motion and len(r.compiled.light_motion)
+    rng = np.random.default_rng(11)
+    n = 1500
+    times = rng.uniform(0.0, 1.0, n)
+    x = np.concatenate([rng.uniform((-1.5, -1.5, -0.3), (1.5, 1.5, 0.3), (n, 3)), times[:, None]], 1).astype(np.float32)
+    us = rng.uniform(0.0, 1.0, (n, 4)).astype(np.float32)
+    p, w = np.zeros((n, 4), np.float32), np.zeros((n, 4), np.float32)
+    prelude = "" if tables else "#define SCENE_NO_LANE_TABLES 1\n"
+    _run(r, prelude, "sample_at", [*r.device_geometry.kernel_args, *r.scene_buffers.kernel_args, x, us], n, [p, w])
+    ok = p[:, 3] > 0
+    assert ok.mean() > 0.4, ok.mean()  # (one-sided emitters facing down: the points see their front)
+    pts, xs, t = p[ok, :3].astype(np.float64), x[ok, :3].astype(np.float64), times[ok]
+    geo = surface_at(scene, 0, t, kind)
+    size = float(np.abs(pts).max())
+    off = off_surface(pts, geo, kind)
+    assert off.max() < 2e-5 * size, off.max()
+    # the emitter at the frame (the shutter's middle) is elsewhere for most: a point taken from it would fail
+    assert np.mean(off_surface(pts, surface_at(scene, 0, np.full(len(t), 0.5), kind), kind) > 1e-3) > 0.4
+    np.testing.assert_allclose(w[ok, 0], emitter_pdf(xs, pts, geo, kind), rtol=2e-3)  # its area / cone at the time
+    assert not w[ok, 1].any(), int(w[ok, 1].sum())  # no shadow ray is stopped by the emitter it aims at
+    if kind != "rectangle":  # (a rectangle is two triangle lights: which one holds a point is the kernel's)
+        # light_pdf_at at the point, with the surface's normal there: the sample's own pdf (MIS weights agree)
+        nrm = np.zeros((ok.sum(), 4), np.float32)
+        nrm[:, :3] = surface_normal(pts, geo, kind)
+        pdf = np.zeros(ok.sum(), np.float32)
+        _run(r, prelude, "pdf_at", [*r.scene_buffers.kernel_args, x[ok], p[ok], nrm, np.int32(0)], int(ok.sum()), [pdf])
+        np.testing.assert_allclose(pdf, w[ok, 0], rtol=2e-3)
+
+
+def render_at(d: dict, **kw) -> np.ndarray:
+    """Frame FRAME of ``d`` (float64 RGBA), with the path tracer's ``kw`` (a test ``prelude``) if any."""
+    scene = scene_at(validate_scene(d), FRAME)
+    if not kw:
+        return render_frame(scene)[0].rgba.astype(np.float64)
+    return np.asarray(render(scene, **kw), np.float64)
+
+
+def average_of_stills(d: dict, n: int = 16) -> np.ndarray:
+    """The mean of ``n`` stills of ``d`` (shutter closed) at evenly spaced times over the shutter of frame FRAME."""
+    scene = validate_scene(d)
+    out = []
+    for j in range(n):
+        still = scene_at_time(scene, FRAME - 0.5 + (j + 0.5) / n).model_copy(update={"animation": None})
+        still = still.model_copy(update={"integrator": still.integrator.model_copy(update={"seed": 100 + j})})
+        out.append(render_frame(still)[0].rgba.astype(np.float64))
+    return np.mean(out, axis=0)
+
+
+@pytest.mark.parametrize("shape", [DISK, SPHERE], ids=["disk", "sphere"])
+def test_a_moving_emitter_lights_the_floor_as_the_average_of_stills(shape):
+    stills = average_of_stills(over_a_floor(shape, 16, shutter=(0.0, 0.0)))
+    blur = render_at(over_a_floor(shape, 128))
+    sharp = render_at(over_a_floor(shape, 64, shutter=(0.0, 0.0)))
+    err, err_sharp = block_error(blur, stills, 8), block_error(sharp, stills, 8)
+    # measured: see docs/animation.md (moving emitters)
+    assert err < 0.25 * err_sharp, (err, err_sharp)
+    assert abs(blur[..., :3].mean() / stills[..., :3].mean() - 1) < 0.02
+
+
+@pytest.mark.parametrize("shape", [DISK, SPHERE], ids=["disk", "sphere"])
+def test_light_sampling_alone_and_bsdf_sampling_alone_agree(shape):
+    d = over_a_floor(shape, 256)
+    bsdf = render_at(d, prelude="#define PATH_BSDF_ONLY 1")[..., :3]
+    nee = render_at(over_a_floor(shape, 64), prelude="#define PATH_NEE_ONLY 1")[..., :3]
+    mis = render_at(over_a_floor(shape, 64))[..., :3]
+    for image in (nee, mis):
+        assert abs(image.mean() / bsdf.mean() - 1) < 0.02, (image.mean(), bsdf.mean())
+        np.testing.assert_allclose(blocks(image, 8), blocks(bsdf, 8), rtol=0.06, atol=0.002)
+
+
+def test_a_moving_emitter_is_the_same_tiled_and_untiled():
+    assert np.array_equal(render_at(over_a_floor(DISK, 4)), render_at(over_a_floor(DISK, 4, tile=8)))
+    assert np.array_equal(render_at(over_a_floor(SPHERE, 4)), render_at(over_a_floor(SPHERE, 4, tile=8)))
+
+
+def test_a_still_emitter_with_the_shutter_open_keeps_its_bits():
+    # a still disk lamp and a sphere sliding beneath the floor (no path reaches it): the program is built with
+    # SCENE_MOTION and the shutter open, the light is still
+    d = over_a_floor(DISK, 8)
+    d["shapes"].append({"type": "sphere", "radius": 0.3})
+    d["animation"]["tracks"][0]["target"] = "shapes[2].transform"
+    for key in d["animation"]["tracks"][0]["keys"]:
+        key["value"]["translate"][2] = -2.0
+    d["shapes"][0] = {**DISK, "transform": [{"translate": [0, 0, 0.7]}]}
+    scene = scene_at(validate_scene(d), FRAME)
+    assert shutter_steps(scene) is not None
+    open_image = render_frame(scene)[0].rgba
+    closed = render_frame(scene_at(validate_scene({**d, "camera": {**d["camera"], "shutter": {"open": 0, "close": 0}}}), FRAME))[0].rgba
+    assert np.array_equal(open_image, closed)
