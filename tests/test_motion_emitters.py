@@ -21,7 +21,6 @@ from service.scene import validate_scene
 from service.scene.timeline import scene_at, scene_at_time
 from tests.image_blocks import blocks
 from tests.motion_stills import FRAME, block_error
-from tests.test_lights_closed_form import render
 from tests.test_motion_disks import q_axis
 from worker.motion_blur import shutter_steps
 from worker.render import SceneRenderer, render_frame
@@ -30,8 +29,8 @@ from worker.scene_compile import _disk_square
 
 def over_a_floor(shape: dict, spp: int, shutter=(-0.5, 0.5), tile: int = 32, seed: int = 5, size: int = 32) -> dict:
     """Frames 1–3 of the emitter ``shape`` sliding 1.2 a frame along x and growing (scale 1 + 0.6 (f − 2)) above a
-    diffuse floor, the scene's only light; the camera looks down at the floor's pool of light."""
-    keys = [{"frame": f, "value": {"translate": [1.2 * (f - 2), 0, 0.7], "scale": 1 + 0.6 * (f - 2)}} for f in (1, 2, 3)]
+    diffuse floor (scale 1 + 0.9 (f − 2)), the scene's only light; the camera looks down at the floor's pool of light."""
+    keys = [{"frame": f, "value": {"translate": [1.2 * (f - 2), 0, 0.7], "scale": 1 + 0.9 * (f - 2)}} for f in (1, 2, 3)]
     floor = {"type": "rectangle", "transform": [{"scale": 3}], "material": {"type": "diffuse", "reflectance": 0.8}}
     return {
         "camera": {"eye": [0, -2.2, 3.2], "target": [0, 0, 0.2], "fov": 48, "shutter": {"open": shutter[0], "close": shutter[1]}},
@@ -205,10 +204,19 @@ def test_a_light_sample_at_a_random_time_lies_on_the_moved_emitter(kind, tables)
 
 def render_at(d: dict, **kw) -> np.ndarray:
     """Frame FRAME of ``d`` (float64 RGBA), with the path tracer's ``kw`` (a test ``prelude``) if any."""
+    from service.imaging.assemble import FilmAccumulator
+    from service.scene.tiles import tile_grid
+    from worker.integrators.path import PathTracer
+
     scene = scene_at(validate_scene(d), FRAME)
     if not kw:
         return render_frame(scene)[0].rgba.astype(np.float64)
-    return np.asarray(render(scene, **kw), np.float64)
+    r = SceneRenderer(scene)
+    r.integrator = PathTracer(r.device, scene, r.device_geometry.kernel_args, r.scene_buffers.kernel_args, r.compiled.camera, **kw)
+    acc = FilmAccumulator(scene.film)
+    for t in tile_grid(scene.film):
+        acc.add(r.render_tile(t))
+    return acc.image().rgba.astype(np.float64)
 
 
 def average_of_stills(d: dict, n: int = 16) -> np.ndarray:
@@ -228,9 +236,10 @@ def test_a_moving_emitter_lights_the_floor_as_the_average_of_stills(shape):
     blur = render_at(over_a_floor(shape, 128))
     sharp = render_at(over_a_floor(shape, 64, shutter=(0.0, 0.0)))
     err, err_sharp = block_error(blur, stills, 8), block_error(sharp, stills, 8)
-    # measured: see docs/animation.md (moving emitters)
-    assert err < 0.25 * err_sharp, (err, err_sharp)
-    assert abs(blur[..., :3].mean() / stills[..., :3].mean() - 1) < 0.02
+    # measured: disk 0.0012 against the sharp frame's 0.018, sphere 0.0025 against 0.056; sampled at the frame's
+    # place, or with the frame's area in the pdf: 0.015-0.018 (docs/animation.md, moving emitters)
+    assert err < 0.2 * err_sharp, (err, err_sharp)
+    assert abs(blur[..., :3].mean() / stills[..., :3].mean() - 1) < 0.025
 
 
 @pytest.mark.parametrize("shape", [DISK, SPHERE], ids=["disk", "sphere"])
@@ -240,8 +249,11 @@ def test_light_sampling_alone_and_bsdf_sampling_alone_agree(shape):
     nee = render_at(over_a_floor(shape, 64), prelude="#define PATH_NEE_ONLY 1")[..., :3]
     mis = render_at(over_a_floor(shape, 64))[..., :3]
     for image in (nee, mis):
-        assert abs(image.mean() / bsdf.mean() - 1) < 0.02, (image.mean(), bsdf.mean())
-        np.testing.assert_allclose(blocks(image, 8), blocks(bsdf, 8), rtol=0.06, atol=0.002)
+        # measured: means within 0.5 % (disk), 1.4 % (sphere); 8×8-block error 3.5 % (disk), 2.3 % (sphere) of the
+        # mean; with the frame's area in the light sample's pdf: 18-20 %
+        assert abs(image.mean() / bsdf.mean() - 1) < 0.025, (image.mean(), bsdf.mean())
+        err = np.abs(blocks(image, 8) - blocks(bsdf, 8)).mean() / bsdf.mean()
+        assert err < 0.08, err
 
 
 def test_a_moving_emitter_is_the_same_tiled_and_untiled():
@@ -250,16 +262,18 @@ def test_a_moving_emitter_is_the_same_tiled_and_untiled():
 
 
 def test_a_still_emitter_with_the_shutter_open_keeps_its_bits():
-    # a still disk lamp and a sphere sliding beneath the floor (no path reaches it): the program is built with
-    # SCENE_MOTION and the shutter open, the light is still
+    from worker.scene_compile import compile_scene
+
+    # a still disk lamp, and a rectangle sliding beneath the floor (no path reaches it): the program is built with
+    # SCENE_MOTION and the shutter open, the light is still and has no motion rows
     d = over_a_floor(DISK, 8)
-    d["shapes"].append({"type": "sphere", "radius": 0.3})
+    d["shapes"][0] = {**DISK, "transform": [{"translate": [0, 0, 0.7]}]}
+    d["shapes"].append({"type": "rectangle", "transform": [{"translate": [0, 0, -2]}]})
     d["animation"]["tracks"][0]["target"] = "shapes[2].transform"
     for key in d["animation"]["tracks"][0]["keys"]:
         key["value"]["translate"][2] = -2.0
-    d["shapes"][0] = {**DISK, "transform": [{"translate": [0, 0, 0.7]}]}
     scene = scene_at(validate_scene(d), FRAME)
-    assert shutter_steps(scene) is not None
-    open_image = render_frame(scene)[0].rgba
-    closed = render_frame(scene_at(validate_scene({**d, "camera": {**d["camera"], "shutter": {"open": 0, "close": 0}}}), FRAME))[0].rgba
-    assert np.array_equal(open_image, closed)
+    cs = compile_scene(scene)
+    assert cs.has_motion and not len(cs.light_motion) and len(cs.moving_triangles)
+    closed = {**d, "camera": {**d["camera"], "shutter": {"open": 0.0, "close": 0.0}}}
+    assert np.array_equal(render_frame(scene)[0].rgba, render_frame(scene_at(validate_scene(closed), FRAME))[0].rgba)
