@@ -186,18 +186,20 @@ def test_disk_refusals_name_the_field():
         validate_scene(scene([cut], lights=[{"type": "environment", "radiance": 1.0}]))
 
 
-def test_a_disk_moving_while_the_shutter_is_open_is_accepted_an_emitting_one_refused():
-    """Moving disks blur (tests/test_motion_disks.py); a moving emitter is still refused by its transform."""
+def test_a_disk_moving_while_the_shutter_is_open_is_accepted_an_emitting_one_too():
+    """Moving disks blur (tests/test_motion_disks.py), emitting ones too (tests/test_motion_emitters.py); not with
+    the photon integrator, whose light paths have no time."""
     from tests.test_motion_blur import moving
 
     d = moving(4)
     d["shapes"][0] = {"type": "disk", "radius": 0.5}
     validate_scene(d)
     d["shapes"][0]["emission"] = [1.0, 1.0, 1.0]
+    validate_scene(d)
+    d["integrator"] = {"type": "photon"}
     with pytest.raises(SceneError) as e:
         validate_scene(d)
-    want = "shapes[0].transform: at frame 1 an emitting disk moves while the shutter is open"
-    assert any(want in m for m in e.value.messages), e.value.messages
+    assert any("camera.shutter: motion blur is rendered by the path integrator only" in m for m in e.value.messages), e.value.messages
     d["camera"].pop("shutter")  # a still frame of the same animation: an emitter may move from frame to frame
     validate_scene(d)
 

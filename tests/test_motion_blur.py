@@ -143,10 +143,6 @@ def test_tiled_equals_untiled():
     "change,needle",
     [
         (
-            lambda d: (d["animation"]["tracks"][0].update(target="shapes[1].transform"), d["shapes"][1].update(emission=[1, 1, 1])),
-            "shapes[1].transform: at frame 1 an emitting rectangle moves",
-        ),
-        (
             lambda d: d["animation"]["tracks"].append(  # the eye sweeps through the target mid-shutter
                 {"target": "camera.eye", "keys": [{"frame": 1, "value": [-1.4, 0, 0]}, {"frame": 3, "value": [0.6, 0, 0]}]}
             ),
@@ -158,7 +154,6 @@ def test_tiled_equals_untiled():
             ),
             "camera.shutter: at frame 2 the camera's viewing direction passes through its up vector",
         ),
-        (lambda d: d["shapes"][0].update(emission=[1, 1, 1]), "shapes[0].transform: at frame 1 an emitting sphere moves"),
         (lambda d: d.update(integrator={"type": "photon"}), "camera.shutter: motion blur is rendered by the path integrator only"),
     ],
 )

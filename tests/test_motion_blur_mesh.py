@@ -216,14 +216,17 @@ def test_a_mesh_held_still_over_the_shutter_keeps_its_bits():
 
 
 @pytest.mark.parametrize("shape", [{"type": "rectangle"}, {"type": "quad", "vertices": [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]]}])
-def test_moving_rectangles_and_quads_are_accepted_and_emitting_ones_refused(shape):
+def test_moving_rectangles_and_quads_are_accepted_emitting_ones_too(shape):
     d = box_moving(4)
     d["shapes"][0] = {**shape, "material": {"type": "diffuse", "reflectance": [0.5, 0.5, 0.5]}}
     validate_scene(d)
-    d["shapes"][0]["emission"] = [1, 1, 1]
+    d["shapes"][0]["emission"] = [1, 1, 1]  # (sampled where it is at the sample's time: tests/test_motion_emitters.py)
+    validate_scene(d)
+    d["integrator"] = {"type": "bdpt"}
+    d["lights"] = [{"type": "point", "position": [1, 2, 3], "intensity": 6}]
     with pytest.raises(SceneError) as e:
         validate_scene(d)
-    assert any(f"shapes[0].transform: at frame 1 an emitting {shape['type']} moves" in m for m in e.value.messages), e.value.messages
+    assert any("camera.shutter: motion blur is rendered by the path integrator only" in m for m in e.value.messages), e.value.messages
 
 
 def test_packet_and_per_lane_traversals_render_a_moving_box_alike():

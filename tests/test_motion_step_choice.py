@@ -147,17 +147,6 @@ def test_many_shapes_and_translations_only():
     assert steps is not None and len(steps) == brute_force(still)[0] == 2 and len(steps.matrices) == len(doc["animation"]["tracks"])
 
 
-def _old_shutter_problems(scene) -> list[str]:
-    """shutter_problems as before: the whole scene at each frame's shutter ends (the shapes' part)."""
-    shutter = scene.camera.shutter
-    for frame in scene.animation.frames():
-        a, b = scene_at_time(scene, frame + shutter.open), scene_at_time(scene, frame + shutter.close)
-        for i, (s0, s1) in enumerate(zip(a.shapes, b.shapes, strict=True)):
-            if not np.array_equal(s0.matrix(), s1.matrix()) and (s0.is_emitter() or s1.is_emitter()):
-                return [f"shapes[{i}].transform: at frame {frame}"]
-    return []
-
-
 def opened(doc: dict, shutter=(-0.5, 0.5)):
     """The scene validated with its shutter closed, then opened (past the contract: what it would be given)."""
     scene = validate_scene({**doc, "camera": {**doc["camera"], "shutter": {"open": 0.0, "close": 0.0}}})
@@ -169,22 +158,21 @@ def opened(doc: dict, shutter=(-0.5, 0.5)):
 def test_the_contract_matches_the_scene_at_each_shutter_end():
     doc = varied(6, n=12, camera=True)
     doc["animation"]["end"] = 6
-    scene = validate_scene(doc)
-    assert shutter_problems(scene) == _old_shutter_problems(scene) == []
-    # a disk that starts to move at frame 4 and emits: refused at frame 4, naming it
+    assert shutter_problems(validate_scene(doc)) == []
+    # an emitting disk that starts to move (and flatten) at frame 4 is blurred (tests/test_motion_emitters.py)
     doc["shapes"][5]["emission"] = [1, 1, 1]
     keys = [
         {"frame": 1, "value": {"translate": [0, 0, 0]}},
         {"frame": 3.6, "value": {"translate": [0, 0, 0]}},
-        {"frame": 5, "value": {"translate": [1, 0, 0]}},
+        {"frame": 5, "value": {"translate": [1, 0, 0], "scale": [1, 0.5, 1]}},
     ]
     doc["animation"]["tracks"].append({"target": "shapes[5].transform", "keys": keys})
+    assert shutter_problems(validate_scene(doc)) == []
+    # an emitting sphere that does so is an emitting ellipsoid from frame 4 on: refused there by the sphere's model
+    doc["shapes"][5] = {"type": "sphere", "radius": 0.3, "emission": [1, 1, 1]}
     with pytest.raises(SceneError) as e:
         validate_scene(doc)
-    assert "shapes[5].transform: at frame 4 an emitting disk moves" in str(e.value)
-    scene = opened(doc)
-    assert _old_shutter_problems(scene) == ["shapes[5].transform: at frame 4"]
-    assert shutter_problems(scene)[0].startswith(_old_shutter_problems(scene)[0])
+    assert "animation.tracks[11]: at frame 4, shapes[5].emission: an ellipsoid" in str(e.value)
 
 
 def test_a_value_refused_at_a_shutter_end_is_the_same_error():

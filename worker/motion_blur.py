@@ -25,8 +25,7 @@ each step, linear between them (`moving_spheres`). A moving disk's centre and ha
 carried to each step as its bounding square's triangles would be, linear between them
 (`moving_disks`); its square's triangles keep their motion rows for shading (`motion_table`).
 An emitting triangle shape, disk or sphere moves so too, and light sampling takes its points from the same
-segment words at the sample's time (worker/light_motion.py). What else might move over the shutter (an emitting
-ellipsoid) the contract refuses (`timeline.shutter_problems`).
+segment words at the sample's time (worker/light_motion.py).
 """
 
 from __future__ import annotations
@@ -41,7 +40,7 @@ from service.scene import Scene, SceneError
 from service.scene.camera import Camera
 from service.scene.shapes import Disk, Sphere
 from service.scene.shutter_keys import AUTO_MAX_STEPS, CHORD_TOLERANCE, PROBE_INTERVALS, camera_inputs, camera_keys, shutter_times
-from service.scene.timeline import motion_problem, scene_at_time, scenes_at_times, shutter_open, targets_of, tracks_matrices
+from service.scene.timeline import scene_at_time, scenes_at_times, shutter_open, targets_of, tracks_matrices
 from service.settings import get_settings
 
 from .bvh.disks import Disks
@@ -101,10 +100,10 @@ def shutter_steps(scene: Scene, triangles: np.ndarray | None = None, shape_of_tr
         i for i, (s0, s1) in enumerate(zip(at_open.shapes, at_close.shapes, strict=True)) if not np.array_equal(s0.matrix(), s1.matrix())
     ]
     # a shape back where it was at the close (a swing, a full turn) moves in between: its transform track's values
-    # over the shutter say so (what the contract refuses to move, an emitter or an ellipsoid, it checks at the ends)
-    # the probes (every transform track once, at the PROBE_INTERVALS + 1 times) serve both this and `auto_steps`
+    # over the shutter say so; the probes (every transform track once, at the PROBE_INTERVALS + 1 times) serve both
+    # this and `auto_steps`
     moved = set(moving)
-    animated = [i for i in range(len(scene.shapes)) if i not in moved and motion_problem(scene.shapes[i], scene.shapes[i]) is None]
+    animated = [i for i in range(len(scene.shapes)) if i not in moved]
     probes = _matrices_at(scene, moving + animated, np.linspace(0.0, 1.0, PROBE_INTERVALS + 1))
     for i in animated:
         m = probes.get(i)

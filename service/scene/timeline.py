@@ -659,9 +659,10 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     shutter, exactly those the worker renders between (`shutter_keys.camera_keys`), must be valid cameras whose
     chords pass through no degenerate one (refused by camera.shutter, naming the frame); of the shapes that move
     while the shutter is open, spheres and ellipsoids, disks and triangle shapes (meshes, rectangles, quads, boxes,
-    tessellated shapes), emitting ones too, except an emitting ellipsoid (`motion_problem`): refused by its field,
-    at the first frame where it moves. The photon, bdpt and volume integrators start light paths at a light point
-    without a time: an open shutter with them is refused by camera.shutter."""
+    tessellated shapes), emitting ones too (next-event estimation samples them at the sample's time:
+    worker/light_motion.py); each end's objects valid (an emitting ellipsoid is refused there by the sphere's
+    own model, naming the track and the frame). The photon, bdpt and volume integrators start light paths at a
+    light point without a time: an open shutter with them is refused by camera.shutter."""
     from .shutter_keys import camera_keys, frames_to_check  # it reads the tracks through this module
 
     if not shutter_open(scene):
@@ -686,21 +687,6 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
         keys = camera_keys(scene, frame, limits) if check is None or frame in check else None
         if keys is not None and keys.problem:
             return [f"camera.shutter: at frame {frame} {keys.problem}"]
-        a, b = next(scenes), next(scenes)
-        for i, (s0, s1) in enumerate(zip(a.shapes, b.shapes, strict=True)):
-            if s0 is s1 or np.array_equal(s0.matrix(), s1.matrix()):  # (a shape no track moves: the same object)
-                continue
-            what = motion_problem(s0, s1)
-            if what:
-                return [f"shapes[{i}].transform: at frame {frame} {what}"]
+        next(scenes), next(scenes)  # (each end's changed objects are validated as they are made: a refusal raises)
     return []
 
-
-def motion_problem(s0, s1) -> str | None:
-    """Why the shape cannot move from s0 (the shutter's open) to s1 (its close), or None. Triangle shapes, disks,
-    spheres and ellipsoids move (worker/motion_blur.py), emitting ones too: next-event estimation samples them at
-    the sample's time (worker/light_motion.py); an emitting ellipsoid has no light sampling of its own shape (a
-    still one is sampled as its bounding sphere), so it may not move."""
-    if s0.type == "sphere" and (s0.is_emitter() or s1.is_emitter()) and (s0.is_ellipsoid() or s1.is_ellipsoid()):
-        return "an emitting ellipsoid (a sphere scaled unevenly) moves while the shutter is open; it is not sampled as a moving light"
-    return None
