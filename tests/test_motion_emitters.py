@@ -277,3 +277,34 @@ def test_a_still_emitter_with_the_shutter_open_keeps_its_bits():
     assert cs.has_motion and not len(cs.light_motion) and len(cs.moving_triangles)
     closed = {**d, "camera": {**d["camera"], "shutter": {"open": 0.0, "close": 0.0}}}
     assert np.array_equal(render_frame(scene)[0].rgba, render_frame(scene_at(validate_scene(closed), FRAME))[0].rgba)
+
+
+def sliding_point_light(kind: str, spp: int, shutter=(-0.5, 0.5), tile: int = 32) -> dict:
+    """A point (or spot) light sliding 1.6 a frame along x over a diffuse floor, its position keyed (linear: K = 2)
+    or on a Catmull-Rom arc through four keys (the box that steps beside it turns, so K > 2)."""
+    d = over_a_floor({"type": "box", "min": [-0.1, -0.1, -0.1], "max": [0.1, 0.1, 0.1]}, spp, shutter, tile)
+    d["shapes"][0]["material"] = {"type": "diffuse", "reflectance": 0.5}
+    d["animation"]["tracks"][0]["keys"] = [
+        {"frame": f, "value": {"translate": [0.6, 0.8, 0.3], "rotate": q_axis(80 * (f - 2))}} for f in (1, 2, 3)
+    ]
+    light = {"type": kind, "position": [0, 0, 0.6], "intensity": 1.5}
+    if kind == "spot":
+        light.update(target=[0, 0, 0], cutoff_angle=50.0)
+    d["lights"] = [light]
+    keys = [{"frame": f, "value": [1.6 * (f - 2), 0.3 * (f - 2) ** 2, 0.6]} for f in (0, 1, 2, 3, 4)]
+    d["animation"]["end"] = 3
+    d["animation"]["tracks"].append({"target": "lights[0].position", "interpolation": "catmull_rom", "keys": keys})
+    return d
+
+
+@pytest.mark.parametrize("kind", ["point", "spot"])
+def test_a_keyed_point_light_is_blurred_as_the_average_of_stills(kind):
+    scene = scene_at(validate_scene(sliding_point_light(kind, 4)), FRAME)
+    steps = shutter_steps(scene)
+    assert steps is not None and len(steps) > 2
+    stills = average_of_stills(sliding_point_light(kind, 16, shutter=(0.0, 0.0)))
+    blur = render_at(sliding_point_light(kind, 64))
+    sharp = render_at(sliding_point_light(kind, 64, shutter=(0.0, 0.0)))
+    err, err_sharp = block_error(blur, stills, 8), block_error(sharp, stills, 8)
+    assert err < 0.2 * err_sharp, (err, err_sharp)
+    assert np.array_equal(render_at(sliding_point_light(kind, 4)), render_at(sliding_point_light(kind, 4, tile=8)))

@@ -14,6 +14,10 @@ records, rows and bits are those of a closed shutter).
 The selection pmf is any fixed positive choice as long as the pdf uses it; a moving emitter's is built from its
 power at its **mean area over the K steps** (a light that grows over the shutter is picked for its mean power),
 and its sample's pdf uses its area at the sample's time (a turn's chord or a scale changes it).
+
+A point or spot light whose keyed position (a spot's: or axis) changes over the shutter takes them at the
+sample's time too: K rows of (position, axis), one per time step of the frame's step choice (the shapes' K),
+linear between them (`point_light_steps`); its intensity and colour are frame k's.
 """
 
 from __future__ import annotations
@@ -25,10 +29,15 @@ import numpy as np
 
 from kernels.layout import lights as layout
 from kernels.layout import scene_records
+from service.scene import Scene
+from service.scene.lights import SpotLight
+from service.scene.shutter_keys import shutter_times
+from service.scene.timeline import scenes_at_times, targets_of
 
 from .bvh.disks import Disks
 from .bvh.ellipsoids import MovingSpheres, segment_interval
 from .bvh.moving_triangles import MovingTriangles
+from .motion_blur import ShutterSteps
 
 log = logging.getLogger(__name__)
 
@@ -37,7 +46,7 @@ LIGHT_FLOAT4S = layout.LIGHT.size // 16
 SURFACE_ROWS = layout.MOTION_ROWS["LIGHT_MOTION_SURFACE_ROWS"]
 SPHERE_ROWS = layout.MOTION_ROWS["LIGHT_MOTION_SPHERE_ROWS"]
 PRIM_FLAG_MOVING = scene_records.PRIM_FLAGS["PRIM_FLAG_MOVING"]
-_TRIANGLE, _DISK, _SPHERE = (layout.TYPES[f"LIGHT_{t}"] for t in ("TRIANGLE", "DISK", "SPHERE"))
+_TRIANGLE, _DISK, _SPHERE, _POINT, _SPOT = (layout.TYPES[f"LIGHT_{t}"] for t in ("TRIANGLE", "DISK", "SPHERE", "POINT", "SPOT"))
 
 
 @dataclass
@@ -81,11 +90,14 @@ def _lookup(keys: np.ndarray, wanted: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return found, order[at[found]]
 
 
-def light_motion(lights: np.ndarray, triangles: MovingTriangles, disks: Disks, spheres: MovingSpheres) -> LightMotion:
+def light_motion(
+    lights: np.ndarray, triangles: MovingTriangles, disks: Disks, spheres: MovingSpheres, point_steps: np.ndarray | None = None
+) -> LightMotion:
     """The light motion table of the emitting triangles, disks and spheres of ``lights`` (the records,
     (n, LIGHT_FLOAT4S, 4) float32, updated in place: ``motion``, ``segments`` and PRIM_FLAG_MOVING of the moving
     ones) that the frame's moving ``triangles``, ``disks`` and ``spheres`` move, from the same arrays the BVH's
-    segment records are made of."""
+    segment records are made of; and of the point and spot lights that move over ``point_steps``
+    (`point_light_steps`)."""
     n = len(lights)
     rec = lights.reshape(n, -1).view(LIGHT_DTYPE)[:, 0] if n else np.zeros(0, LIGHT_DTYPE)
     out = LightMotion.none(n)
@@ -103,6 +115,15 @@ def light_motion(lights: np.ndarray, triangles: MovingTriangles, disks: Disks, s
         out.mean_area[which] = area
         blocks.append(block.reshape(-1, 4))
         next_row += m * segs * rows
+
+    def place_keys(which: np.ndarray, block: np.ndarray) -> None:  # (m, K, rows, 4): K keys, not K - 1 segments
+        nonlocal next_row
+        m, keys, rows = block.shape[:3]
+        rec["motion"][which] = next_row + rows * keys * np.arange(m)
+        rec["segments"][which] = keys - 1
+        rec["flags"][which] = (rec["flags"][which].astype(np.int64) | PRIM_FLAG_MOVING).astype(np.float32)
+        blocks.append(block.reshape(-1, 4))
+        next_row += m * keys * rows
 
     tri = np.nonzero(kind == _TRIANGLE)[0]
     found, at = _lookup(triangles.index, index[tri])
@@ -141,6 +162,39 @@ def light_motion(lights: np.ndarray, triangles: MovingTriangles, disks: Disks, s
         block[:, :, 2, 3] = r[1:].T
         place(sph[found], block, (4.0 * np.pi * r * r).mean(0))
 
+    if point_steps is not None:
+        _place_point_lights(rec, kind, point_steps, place_keys)
+
     if blocks:
         out.rows = np.concatenate(blocks).astype(np.float32)
     return out
+
+
+def point_light_steps(scene: Scene, steps: ShutterSteps | None) -> np.ndarray | None:
+    """(K, m, 2, 3) float64: the point lights' then the spot lights' (the records' order, scene_compile._lights)
+    position and unit axis at the shutter's K time steps, or None where no track animates a light. The same step
+    choice as the shapes' (``steps``: worker.motion_blur.shutter_steps); the ends are its own scenes."""
+    if steps is None or scene.animation is None or not any(t.owner[0] == "lights" for t in targets_of(scene)[0]):
+        return None
+    times = shutter_times(scene, np.asarray(steps.times, np.float64))
+    scenes = list(steps.ends) if len(times) == 2 else list(scenes_at_times(scene, times))
+
+    def frame(s: Scene) -> np.ndarray:
+        lights = [*s.point_lights(), *s.spot_lights()]
+        return np.array([[light.position, light.axis() if isinstance(light, SpotLight) else (0.0, 0.0, 0.0)] for light in lights], np.float64)
+
+    return np.stack([frame(s).reshape(-1, 2, 3) for s in scenes])
+
+
+def _place_point_lights(rec: np.ndarray, kind: np.ndarray, steps: np.ndarray, place) -> None:
+    """The point and spot lights whose position or axis changes over the steps ``steps`` (`point_light_steps`): K rows
+    of (position, 0), (axis, 0) each (kernels/lights/light.cl: light_moving_position, linear between steps)."""
+    which = np.nonzero((kind == _POINT) | (kind == _SPOT))[0]
+    if not len(which) or steps.shape[1] != len(which):
+        return
+    moves = np.any(steps != steps[:1], axis=(0, 2, 3))
+    if not moves.any():
+        return
+    block = np.zeros((int(moves.sum()), steps.shape[0], 2, 4), np.float32)
+    block[:, :, :, :3] = np.transpose(steps[:, moves], (1, 0, 2, 3))
+    place(which[moves], block)

@@ -52,7 +52,7 @@ from .bvh.ellipsoids import Ellipsoids, MovingSpheres
 from .bvh.moving_triangles import MovingTriangles
 from .fresnel_diffuse import diffuse_fresnel_reflectance
 from .geometry import find_parallelograms
-from .light_motion import light_motion
+from .light_motion import light_motion, point_light_steps
 from .motion_blur import Ends, camera_motion, motion_table, moving_disks, moving_spheres, moving_triangles, shutter_steps
 from .rough_coat_transmittance import RES as ROUGH_COAT_RES
 from .rough_coat_transmittance import RoughCoat, rough_plastic_coat
@@ -787,7 +787,7 @@ def compile_scene(
         on_geometry(GeometryInput(triangles, spheres_a, pairs, ellipsoids, moving, moving_tris, alpha_masks, disks))
     lights, power = _lights(scene, triangles, tri_info, spheres_a, sphere_info_a, emissions_a, envmap, disks)
     # emitters that move over the shutter: their geometry at the steps, for light sampling at a sample's time
-    moved = light_motion(lights, moving_tris, disks, moving)
+    moved = light_motion(lights, moving_tris, disks, moving, point_light_steps(scene, ends))
     mean = np.isfinite(moved.mean_area)
     if mean.any():  # picked for their power at their mean area over the steps
         frame_area = lights[mean, 1, 3].astype(np.float64)

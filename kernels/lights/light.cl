@@ -6,7 +6,7 @@
 //   disk emitter      uniform point on the disk (concentric map; pdf 1/A, A = pi |a x b|), converted
 //   sphere emitter    uniform direction in the cone it subtends (pdf 1/(2 pi (1 - cos_max)));
 //                     from inside the sphere, a uniform point on it
-//   point light       its position (a delta light: no MIS)
+//   point light       its position (a delta light: no MIS); a keyed one at the sample's time
 //   spot light        its position, intensity times Mitsuba's falloff (delta)
 //   directional       the direction against its travel; with an angular radius r, a
 //                     uniform direction in the cone of half-angle r around it, of radiance
@@ -188,6 +188,22 @@ inline void light_moving_point(const SceneData* sd, li light, li disk, lf time, 
     const lv3 dp = v3_add(g0, v3_add(v3_scale(g1, xy.x), v3_scale(g2, xy.y)));
     *p = v3_sel(disk, dp, tp);
     *area = disk ? PI_F * len : 0.5f * len;
+}
+
+// A moving point or spot light's position at `time` and its unit axis (a spot's; lanes `moving`): its K rows
+// of (position, axis), one per time step (evenly spaced over the shutter), linear between them.
+inline lv3 light_moving_position(const SceneData* sd, li light, lf time, li moving, lv3* axis) {
+    const lv4 m = gather_f4(sd->lights, LIGHT_REC_FLOAT4S * (moving ? light : LI(0)) + LIGHT_REC_MOTION / 4);
+    const li segs = moving ? lf_to_li(m.y) : LI(1);
+    const lf x = time * li_to_lf(segs);
+    li j = lf_to_li(x);
+    j = j > segs - 1 ? segs - 1 : j;
+    j = j < 0 ? LI(0) : j;
+    const lf f = x - li_to_lf(j);
+    const li r = (moving ? lf_as_li(m.x) : LI(0)) + 2 * j;
+    const lv3 p0 = gather_f3(sd->lights, r), a0 = gather_f3(sd->lights, r + 1);
+    *axis = v3_normalize(v3_add(a0, v3_scale(v3_sub(gather_f3(sd->lights, r + 3), a0), f)));
+    return v3_add(p0, v3_scale(v3_sub(gather_f3(sd->lights, r + 2), p0), f));
 }
 
 // The area at `time` of moving emitter `light` (a triangle or a disk, `disk` the disk lanes).
@@ -394,6 +410,11 @@ inline li light_sample(const SceneData* sd, lv3 x, lf time, lf u_sel, lv2 u, Lig
     li point = (type == LIGHT_POINT) | (type == LIGHT_SPOT);
     if (lany(point))
         p = v3_sel(point, LIGHT_TABLES(sd) ? lane_table3(LT_ROW(sd, LT_LIGHT_P), light) : gather_f3(sd->lights, LIGHT_REC_FLOAT4S * light + LIGHT_REC_POSITION / 4), p);
+#ifdef SCENE_MOTION
+    const li pmoving = point & ((flags & PRIM_FLAG_MOVING) != 0);  // a keyed position over the shutter
+    lv3 paxis = v3_splat(LF(0.0f));
+    if (lany(pmoving)) p = v3_sel(pmoving, light_moving_position(sd, light, time, pmoving, &paxis), p);
+#endif
 
     lv3 d = v3_sub(p, x);
     lf d2 = v3_dot(d, d);
@@ -417,7 +438,11 @@ inline li light_sample(const SceneData* sd, lv3 x, lf time, lf u_sel, lv2 u, Lig
             const li rec = LIGHT_REC_FLOAT4S * (spot ? light : LI(0));
             const lv4 pc = gather_f4(sd->lights, rec + LIGHT_REC_POSITION / 4);   // position, cos_outer
             const lv4 dc = gather_f4(sd->lights, rec + LIGHT_REC_DIRECTION / 4);  // axis, cos_inner
-            lf f = spot_falloff(-v3_dot(v4_xyz(dc), ls->wi), pc.w, dc.w);
+            lv3 spot_axis = v4_xyz(dc);
+#ifdef SCENE_MOTION
+            spot_axis = v3_sel(pmoving, paxis, spot_axis);  // (a moving spot's axis at the time)
+#endif
+            lf f = spot_falloff(-v3_dot(spot_axis, ls->wi), pc.w, dc.w);
             falloff = spot ? f : falloff;
         }
         ls->Le = v3_sel(point, v3_scale(hd.Le, falloff / d2), ls->Le);
