@@ -98,7 +98,10 @@ def _run(r: SceneRenderer, prelude: str, name: str, args: list, n: int, outs: li
     mf = cl.mem_flags
     options = tuple(r.scene_buffers.kernel_args.build_options) + tuple(r.device_geometry.kernel_args.build_options)
     prog = dev.program(kernels.source_from_text(SAMPLE, prelude), tuple(dict.fromkeys(options)))
-    bufs = [cl.Buffer(dev.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a, np.float32)) if isinstance(a, np.ndarray) else a for a in args]
+    bufs = [
+        cl.Buffer(dev.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a, np.float32)) if isinstance(a, np.ndarray) else a
+        for a in args
+    ]
     out_b = [cl.Buffer(dev.ctx, mf.WRITE_ONLY, o.nbytes) for o in outs]
     cl.Kernel(prog, name)(dev.queue, (dev.global_size(n),), (dev.local_size,), *bufs, np.int32(n), *out_b)
     for o, b in zip(outs, out_b, strict=True):

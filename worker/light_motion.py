@@ -30,7 +30,6 @@ import numpy as np
 from kernels.layout import lights as layout
 from kernels.layout import scene_records
 from service.scene import Scene
-from service.scene.lights import SpotLight
 from service.scene.shutter_keys import shutter_times
 from service.scene.timeline import scenes_at_times, targets_of
 
@@ -180,8 +179,8 @@ def point_light_steps(scene: Scene, steps: ShutterSteps | None) -> np.ndarray | 
     scenes = list(steps.ends) if len(times) == 2 else list(scenes_at_times(scene, times))
 
     def frame(s: Scene) -> np.ndarray:
-        lights = [*s.point_lights(), *s.spot_lights()]
-        return np.array([[light.position, light.axis() if isinstance(light, SpotLight) else (0.0, 0.0, 0.0)] for light in lights], np.float64)
+        rows = [[p.position, (0.0, 0.0, 0.0)] for p in s.point_lights()] + [[p.position, p.axis()] for p in s.spot_lights()]
+        return np.array(rows, np.float64)
 
     return np.stack([frame(s).reshape(-1, 2, 3) for s in scenes])
 

@@ -309,8 +309,10 @@ __kernel void path_trace(
             if (lany(emits)) {
                 lf w = LF(1.0f);
                 const li mis = emits & !prev_delta & (s.light >= 0) & LMASK(PATH_NEE);
-                if (lany(mis))
-                    w = mis ? (PATH_MIS ? power_heuristic(prev_pdf, light_pdf_at(&sd, mis ? s.light : LI(0), prev_p, s.p, s.ng, time)) : LF(0.0f)) : w;
+                if (lany(mis)) {  // (the emitter's area and cone at the path's time: a moving light's)
+                    const lf lpdf = light_pdf_at(&sd, mis ? s.light : LI(0), prev_p, s.p, s.ng, time);
+                    w = mis ? (PATH_MIS ? power_heuristic(prev_pdf, lpdf) : LF(0.0f)) : w;
+                }
                 L = v3_sel(emits, v3_add(L, v3_scale(v3_mul(beta, Le), w)), L);
             }
             live &= depth + 1 < max_depth;

@@ -12,7 +12,8 @@
 //   sphere_info int4 per sphere: (material, light or -1, emission or -1, flags)
 //   emissions   float4 per emitting shape: radiance rgb, its texture index + 1 (0: none;
 //               read only with -DSCENE_MAPS)
-//   lights      float4 x3 per light: (type, index, flags, pmf), (rgb, area), (position, 0)
+//   lights      LIGHT_REC_FLOAT4S float4 per light (kernels/layout/lights.py: LIGHT), then the light motion
+//               table of the lights that move over an open shutter (worker/light_motion.py)
 //   light_table float2 per light: the alias table of the selection pmf (Walker/Vose):
 //               (probability of keeping column i, alias index as int bits)
 //   tri_ng      float4 per triangle: unit geometric normal, w = 1 where shading normals exist

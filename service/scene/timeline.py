@@ -689,4 +689,3 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
             return [f"camera.shutter: at frame {frame} {keys.problem}"]
         next(scenes), next(scenes)  # (each end's changed objects are validated as they are made: a refusal raises)
     return []
-
