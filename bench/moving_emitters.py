@@ -29,7 +29,9 @@ def scene(lamps: int, size: int, spp: int, shutter: tuple[float, float]) -> dict
         z = float(rng.uniform(0.4, 1.2))
         lamp: dict = {"type": "disk", "radius": 0.15, "flip_normals": True} if i % 2 == 0 else {"type": "sphere", "radius": 0.1}
         shapes.append({**lamp, "emission": [2.0, 2.0, 2.0], "material": dark})
-        keys = [{"frame": f, "value": {"translate": [float(x) + 0.5 * (f - 2), float(y), z], "scale": 1 + 0.3 * (f - 2)}} for f in (1, 2, 3)]
+        keys = [
+            {"frame": f, "value": {"translate": [float(x) + 0.5 * (f - 2), float(y), z], "scale": 1 + 0.3 * (f - 2)}} for f in (1, 2, 3)
+        ]
         tracks.append({"target": f"shapes[{i + 1}].transform", "keys": keys})
     return {
         "camera": {"eye": [0, -5, 6], "target": [0, 0, 0], "fov": 50, "shutter": {"open": shutter[0], "close": shutter[1]}},
