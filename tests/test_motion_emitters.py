@@ -24,6 +24,7 @@ from tests.motion_stills import FRAME, block_error
 from tests.test_motion_disks import q_axis
 from worker.motion_blur import shutter_steps
 from worker.render import SceneRenderer, render_frame
+from worker.light_motion import PRIM_FLAG_MOVING, SPHERE_ROWS, SURFACE_ROWS
 from worker.scene_compile import _disk_square
 
 
@@ -203,6 +204,41 @@ def test_a_light_sample_at_a_random_time_lies_on_the_moved_emitter(kind, tables)
         pdf = np.zeros(ok.sum(), np.float32)
         _run(r, prelude, "pdf_at", [*r.scene_buffers.kernel_args, x[ok], p[ok], nrm, np.int32(0)], int(ok.sum()), [pdf])
         np.testing.assert_allclose(pdf, w[ok, 0], rtol=2e-3)
+
+
+@pytest.mark.parametrize("kind", ["disk", "sphere", "rectangle"])
+def test_the_light_motion_table_holds_the_bvh_segments_own_words(kind):
+    from kernels.layout import bvh as layout
+    from worker.light_motion import LIGHT_DTYPE, LIGHT_FLOAT4S
+    from worker.scene_compile import compile_scene
+
+    d = turning(RECTANGLE) if kind == "rectangle" else over_a_floor(DISK if kind == "disk" else SPHERE, 4)
+    d["camera"]["shutter"]["steps"] = 4  # (three segments: the segment bounds are not 0 and 1)
+    cs = compile_scene(scene_at(validate_scene(d), FRAME))
+    rec = cs.lights.reshape(cs.n_lights, -1).view(LIGHT_DTYPE)[:, 0]
+    assert np.all(rec["segments"] == 3) and np.all(rec["flags"].astype(int) & PRIM_FLAG_MOVING)
+    base = cs.n_lights * LIGHT_FLOAT4S
+    for light in rec:
+        rows = SPHERE_ROWS if kind == "sphere" else SURFACE_ROWS
+        table = cs.light_motion[int(light["motion"]) - base :][: 3 * rows].reshape(3, rows, 4)
+        if kind == "rectangle":
+            mt = cs.moving_triangles
+            w = {n: i for i, n in enumerate(layout.MOVING_TRIANGLE.rows)}
+            at = int(np.nonzero(mt.index == int(light["index"]))[0][0])
+            bvh = mt.records().reshape(3, len(mt), -1)[:, at]
+            names = [f"{v}_x" for v in ("v0", "e1", "e2", "dv0", "de1", "de2")]
+        elif kind == "disk":
+            w = {n: i for i, n in enumerate(layout.MOVING_DISK.rows)}
+            bvh = cs.disks.records().reshape(3, 1, -1)[:, 0]  # (the one disk: its three segment lanes)
+            names = [f"{v}_x" for v in ("c0", "a0", "b0", "dc", "da", "db")]
+        else:
+            w = {n: i for i, n in enumerate(layout.MOVING_SPHERE.rows)}
+            bvh = np.stack([cs.moving_spheres.segment_records(j)[0] for j in range(3)])
+            names = ["c_x", "d_x"]
+            assert np.array_equal(table[:, 1, 3], bvh[:, w["r0"]]) and np.array_equal(table[:, 2, 3], bvh[:, w["r1"]])
+        assert np.array_equal(table[:, 0, :3], bvh[:, w["t_lo"] : w["t_lo"] + 3])  # (t_lo, t_hi, 1 / width), bit for bit
+        for q, name in enumerate(names):
+            assert np.array_equal(table[:, 1 + q, :3], bvh[:, w[name] : w[name] + 3]), name
 
 
 def render_at(d: dict, **kw) -> np.ndarray:
