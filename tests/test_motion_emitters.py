@@ -8,6 +8,8 @@ sampled at the sample's time from the same segment words the BVH interpolates).
 * A moving, growing emitting disk and sphere over a diffuse floor converge to the average of stills; light
   sampling alone (PATH_NEE_ONLY) and BSDF sampling alone (PATH_BSDF_ONLY) agree, and so does their MIS (the
   default); tiled == untiled.
+* The light motion table holds the words of the BVH's segment records, bit for bit.
+* A keyed point or spot light on a curved track converges to the average of stills; tiled == untiled.
 * A still emitter with the shutter open (a moving shape beside it) renders the bits of the closed shutter.
 """
 
@@ -22,15 +24,15 @@ from service.scene.timeline import scene_at, scene_at_time
 from tests.image_blocks import blocks
 from tests.motion_stills import FRAME, block_error
 from tests.test_motion_disks import q_axis
+from worker.light_motion import PRIM_FLAG_MOVING, SPHERE_ROWS, SURFACE_ROWS
 from worker.motion_blur import shutter_steps
 from worker.render import SceneRenderer, render_frame
-from worker.light_motion import PRIM_FLAG_MOVING, SPHERE_ROWS, SURFACE_ROWS
 from worker.scene_compile import _disk_square
 
 
 def over_a_floor(shape: dict, spp: int, shutter=(-0.5, 0.5), tile: int = 32, seed: int = 5, size: int = 32) -> dict:
-    """Frames 1–3 of the emitter ``shape`` sliding 1.2 a frame along x and growing (scale 1 + 0.6 (f − 2)) above a
-    diffuse floor (scale 1 + 0.9 (f − 2)), the scene's only light; the camera looks down at the floor's pool of light."""
+    """Frames 1–3 of the emitter ``shape`` sliding 1.2 a frame along x and growing (scale 1 + 0.9 (f − 2)) above a
+    diffuse floor, the scene's only light; the camera looks down at the floor's pool of light."""
     keys = [{"frame": f, "value": {"translate": [1.2 * (f - 2), 0, 0.7], "scale": 1 + 0.9 * (f - 2)}} for f in (1, 2, 3)]
     floor = {"type": "rectangle", "transform": [{"scale": 3}], "material": {"type": "diffuse", "reflectance": 0.8}}
     return {
