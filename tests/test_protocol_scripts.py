@@ -35,7 +35,9 @@ def literals(pattern: str, text: str) -> set[str]:
 
 def test_every_script_has_its_file_and_every_file_is_a_script():
     files = {p.stem for p in LUA.glob("*.lua")}
-    assert files == set(SCRIPT_NAMES) | set(scripts.PRELUDES)
+    included = {f for names in scripts.INCLUDES.values() for f in names}
+    assert files == set(SCRIPT_NAMES) | set(scripts.PRELUDES) | included
+    assert set(scripts.INCLUDES) <= set(SCRIPT_NAMES)
     assert set(Scripts.__annotations__) == set(SCRIPT_NAMES)
     for name in SCRIPT_NAMES:
         src = scripts.source(name)

@@ -197,16 +197,23 @@ class Assembler(FrameAssembly):
                 self._previews.popitem(last=False)
         return acc
 
-    def add_tile(self, job_id: str, result: TileResult, frame_index: int | None = None) -> None:
-        """A tile just stored and completed: into the job's film now, so that assembly
-        at the end only divides and writes (and live previews need not re-read it);
-        a sequence's tile into its frame's film (``frame_index``)."""
+    def add_tiles(self, job_id: str, results: list[tuple[TileResult, int | None]]) -> None:
+        """Tiles just stored and completed ((result, frame index)): into the job's film now, so that
+        assembly at the end only divides and writes (and live previews need not re-read them); a
+        sequence's tiles into their frames' films. A batch upload's tiles under one hold of the
+        preview lock and one look-up of each film."""
         scene = self.scene(job_id)
-        if scene is not None:
-            key = job_id if frame_index is None else accumulator_key(job_id, frame_index)
-            first = result.sample_range[0] if result.sample_range else 0
-            with self._preview_lock:
-                self._accumulator(key, scene, first).add(result)
+        if scene is None:
+            return
+        with self._preview_lock:
+            films: dict[tuple[str, int], FilmAccumulator] = {}
+            for result, frame_index in results:
+                key = job_id if frame_index is None else accumulator_key(job_id, frame_index)
+                first = result.sample_range[0] if result.sample_range else 0
+                acc = films.get((key, first))
+                if acc is None:
+                    acc = films[key, first] = self._accumulator(key, scene, first)
+                acc.add(result)
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=False)

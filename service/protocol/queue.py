@@ -373,20 +373,19 @@ class Queue(
         samples = None if spp is None else (int(first or 0), int(spp))
         return [(values[3 * i], values[3 * i + 1] or None, values[3 * i + 2] or None, samples) for i in range(len(tiles))]
 
-    def complete_many(self, job_id: str, done: list[tuple[int, str, str, float]]) -> list[tuple[str, int, int]]:
-        """`complete` of several stored tiles ((tile, fence, worker, seconds)) in one round trip, each
-        its own script call (atomic one by one, in order: as many `complete` calls would)."""
-        secs = [_finite_seconds("seconds", seconds) for _, _, _, seconds in done]
-        pipe = self.r.pipeline(transaction=False)
-        for (tile, fence, worker, _), s in zip(done, secs, strict=True):
-            args = [self.prefix, job_id, tile, fence, worker, repr(s), self.lease_ms, "tile", *TILE_SECONDS_BUCKETS]
-            self.scripts.complete(args=args, client=pipe)
-        out = []
-        for res in pipe.execute():
-            if res[0] == "invalid":
-                raise ValueError(res[1])
-            out.append((res[0], int(res[1]) if len(res) > 1 else 0, int(res[2]) if len(res) > 2 else 0))
-        return out
+    def complete_many(self, job_id: str, worker: str, done: list[tuple[int, str, float]]) -> list[tuple[str, int, int]]:
+        """`complete` of several tiles one worker stored ((tile, fence, seconds)) in one script call: each
+        completed exactly as its own `complete` would be, in order (its own fence and claimant checked, its
+        own outcome and event), so a stale one is refused alone; the batch is atomic as a whole."""
+        if not done:
+            return []
+        args: list = [self.prefix, job_id, worker, self.lease_ms, "tile", len(TILE_SECONDS_BUCKETS), *TILE_SECONDS_BUCKETS]
+        for tile, fence, seconds in done:
+            args += [int(tile), fence, repr(_finite_seconds("seconds", seconds))]
+        res = self.scripts.complete_batch(args=args)
+        if res[0] == "invalid":
+            raise ValueError(res[1])
+        return [(res[i], int(res[i + 1]), int(res[i + 2])) for i in range(0, len(res), 3)]
 
     def complete(self, job_id: str, tile: int, fence: str, worker: str, seconds: float, kind: str = "tile") -> tuple[str, int, int]:
         """Mark a stored task done and XACK it: ('ok' | 'finalize' | 'duplicate' | 'stale' | 'gone', done, total).

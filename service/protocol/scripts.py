@@ -28,6 +28,7 @@ SCRIPT_NAMES = (
     "claim",
     "renew",
     "complete",
+    "complete_batch",
     "fail",
     "release",
     "cancel",
@@ -53,6 +54,9 @@ SCRIPT_NAMES = (
 PRELUDES = ("prelude", "job_gates", "frame_helpers")
 """The files every script starts with, in order (shared helpers, the job gates, a sequence's frames; no script of their own)."""
 
+INCLUDES = {"complete": ("task_completion",), "complete_batch": ("task_completion",)}
+"""Helper files some scripts share, after the preludes (one task's completion: `complete` and `complete_batch`)."""
+
 
 @cache
 def lua_file(name: str) -> str:
@@ -61,10 +65,10 @@ def lua_file(name: str) -> str:
 
 
 def source(name: str) -> str:
-    """The full source of script ``name``: the prelude and the job gates, then its own file."""
+    """The full source of script ``name``: the preludes, its `INCLUDES`, then its own file."""
     if name not in SCRIPT_NAMES:
         raise ValueError(f"unknown script {name!r}")
-    return "\n".join([*(lua_file(p) for p in PRELUDES), lua_file(name)])
+    return "\n".join([*(lua_file(p) for p in (*PRELUDES, *INCLUDES.get(name, ()))), lua_file(name)])
 
 
 class Scripts:
@@ -74,6 +78,7 @@ class Scripts:
     claim: Script
     renew: Script
     complete: Script
+    complete_batch: Script
     fail: Script
     release: Script
     cancel: Script

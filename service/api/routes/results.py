@@ -193,7 +193,8 @@ async def put_tile_batch(
 
 
 def _store_batch(farm: Farm, job_id: str, worker: str, entries: list[tuple[int, str, int]], body: bytes) -> BatchUploadOutcome:
-    """Each tile as `_store_tile` would store it, with one Redis round trip for the checks and one for the completions."""
+    """Each tile as `_store_tile` would store it, with one Redis round trip for the checks and one script call for
+    the completions (`Queue.complete_many`)."""
     checks = farm.queue.upload_checks(job_id, [tile for tile, _, _ in entries])
     outcomes: list[BatchTileOutcome | None] = [None] * len(entries)
     stored: list[tuple[int, TileResult]] = []  # (entry index, result) of the tiles stored, to complete
@@ -209,14 +210,18 @@ def _store_batch(farm: Farm, job_id: str, worker: str, entries: list[tuple[int, 
             outcomes[i] = BatchTileOutcome(tile=tile, status="duplicate")
         else:
             stored.append((i, result))
-    completed = farm.queue.complete_many(job_id, [(entries[i][0], entries[i][1], worker, r.seconds) for i, r in stored]) if stored else []
+    completed = farm.queue.complete_many(job_id, worker, [(entries[i][0], entries[i][1], r.seconds) for i, r in stored])
+    accepted: list[tuple[int, TileResult, str]] = []  # (tile, result, status) of the tiles completed now
     for (i, result), (status, done, total) in zip(stored, completed, strict=True):
         tile, fence, _ = entries[i]
         try:
-            out = _completed(farm, job_id, tile, fence, result, status, done, total)
-            outcomes[i] = BatchTileOutcome(tile=tile, status=out.status, done=out.done, total=out.total)
+            _refuse_unless_completed(job_id, tile, fence, status)
         except ApiError as e:
             outcomes[i] = BatchTileOutcome(tile=tile, status="refused", error=e.status, detail=e.detail)
+            continue
+        outcomes[i] = BatchTileOutcome(tile=tile, status=status, done=done, total=total)
+        accepted.append((tile, result, status))
+    _accumulate(farm, job_id, accepted)
     return BatchUploadOutcome(results=[o for o in outcomes if o is not None])
 
 
@@ -277,17 +282,29 @@ def _check_and_store(farm: Farm, job_id: str, tile: int, fence: str, worker: str
 
 def _completed(farm: Farm, job_id: str, tile: int, fence: str, result: TileResult, status: str, done: int, total: int) -> UploadOutcome:
     """After the tile's completion script: its outcome, and the frame's or job's assembly when it was the last."""
+    _refuse_unless_completed(job_id, tile, fence, status)
+    _accumulate(farm, job_id, [(tile, result, status)])
+    return UploadOutcome(status=status, done=done, total=total)
+
+
+def _refuse_unless_completed(job_id: str, tile: int, fence: str, status: str) -> None:
+    """The HTTP error of a completion script's refusal (stale, gone); nothing for a completed tile."""
     if status == "stale":
         raise ApiError(409, f"fence: {fence} is stale (tile {tile} was taken over)")
     if status == "gone":
         raise ApiError(410, f"job {job_id} is no longer rendering (cancelled, failed or deleted)")
+
+
+def _accumulate(farm: Farm, job_id: str, completed: list[tuple[int, TileResult, str]]) -> None:
+    """Tiles just completed ((task, result, status)) into their films, all of them before the frame's or
+    the job's assembly they complete is started (the assembly reads from storage what is not added)."""
     scene, grid = farm.assembler.scene(job_id), farm.assembler.tiles(job_id)
-    if scene is None or grid is None:  # deleted since it was stored: nothing to assemble
-        return UploadOutcome(status=status, done=done, total=total)
+    if scene is None or grid is None or not completed:  # deleted since it was stored: nothing to assemble
+        return
     sequence = scene.animation is not None and scene.animation.frame_count() > 1
-    farm.assembler.add_tile(job_id, result, tile // len(grid) if sequence else None)
-    if status == "frame":
-        farm.assembler.assemble_frame_soon(job_id, tile // len(grid))
-    if status == "finalize":
-        farm.assembler.finalize_soon(job_id)
-    return UploadOutcome(status=status, done=done, total=total)
+    farm.assembler.add_tiles(job_id, [(result, tile // len(grid) if sequence else None) for tile, result, _ in completed])
+    for tile, _, status in completed:
+        if status == "frame":
+            farm.assembler.assemble_frame_soon(job_id, tile // len(grid))
+        if status == "finalize":
+            farm.assembler.finalize_soon(job_id)
