@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import time
 
 import httpx
@@ -155,3 +156,42 @@ def test_a_higher_priority_job_the_worker_cannot_take_does_not_undo_its_batches(
         assert 1 <= len(releases) <= 8, releases  # measured: 18 before, 4 after (tiles of ~0.1 s)
         assert farm.client.job(high, tiles=False)["state"] == "queued"
         farm.client.cancel(high)
+
+
+def test_an_api_killed_mid_batch_stores_and_completes_none_of_it_and_the_retry_all(tmp_path):
+    # The API dies with -9 while a batch's body is half received: nothing of the batch is stored or
+    # completed (the tiles stay the worker's, their leases renewed), and the batch sent again to the
+    # restarted API completes every tile, each once, with the claims it was rendered under.
+    raw = tiny_scene(width=32, height=32, tile=16, spp=2, name="apikill")
+    scene = validate_scene(raw)
+    with start_farm(tmp_path / "farm", workers=0, lease=30.0) as farm:
+        job = farm.client.submit(raw, no_cache=True)["id"]
+        queue = Queue(connect(farm.redis_url))
+        queue.heartbeat("bw", {"host": "test"})
+        tasks = []
+        while (task := queue.claim_for("bw", held=tasks)[0]) is not None:
+            tasks.append(task)
+        assert len(tasks) == 4
+        tiles = [(t.tile, t.fence, _tile_exr(scene, t)) for t in tasks]
+        body = b"".join(exr for _, _, exr in tiles)
+        query = f"worker=bw&tiles={','.join(str(t) for t, _, _ in tiles)}&fences={','.join(f for _, f, _ in tiles)}"
+        query += f"&sizes={','.join(str(len(exr)) for _, _, exr in tiles)}"
+        host, port = farm.url.removeprefix("http://").rsplit(":", 1)
+        with socket.create_connection((host, int(port)), timeout=10) as s:
+            head = f"PUT /v1/jobs/{job}/tile-batch?{query} HTTP/1.1\r\nHost: {host}\r\nContent-Length: {len(body)}\r\n"
+            s.sendall((head + "Content-Type: application/octet-stream\r\n\r\n").encode() + body[: len(body) - len(tiles[-1][2]) // 2])
+            time.sleep(0.3)  # the API has read what came: three tiles and half of the fourth
+            farm.api.kill()
+            farm.api.wait()
+        assert not list((tmp_path / "farm").glob(f"**/jobs/{job}/tiles/*.exr")), "nothing stored"
+        assert queue.task_states(job, "tile", [t.tile for t in tasks]) == ["rendering"] * 4
+        farm.start_api()
+        api = ApiClient(farm.url, None, tmp_path / "assets")
+        try:
+            outcomes = api.upload_tiles(job, "bw", tiles, keep_trying=lambda: True)
+        finally:
+            api.close()
+        assert [o["status"] for o in outcomes] == ["ok", "ok", "ok", "finalize"]
+        done = farm.wait_job(job, timeout=30)
+        assert done["state"] == "done", done
+        assert [(t["state"], t["worker"], t["attempts"]) for t in done["tiles"]] == [("done", "bw", 1)] * 4
