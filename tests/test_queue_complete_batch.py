@@ -59,7 +59,7 @@ def test_a_batch_completes_each_tile_as_its_own_completion_would(queue):
     tasks = _claim_all(queue, "bat000")
     batch = queue.complete_many("bat000", "w1", [(t.tile, t.fence, 0.1 * (t.tile + 1)) for t in tasks])
     assert batch == one == [("ok", 1, 6), ("frame", 2, 6), ("ok", 3, 6), ("frame", 4, 6), ("ok", 5, 6), ("finalize", 6, 6)]
-    assert _events(queue, "bat000") == [(k, {**d}) for k, d in _events(queue, "one000")]
+    assert _events(queue, "bat000") == _events(queue, "one000")
     after = queue.r.hgetall("clfarm:stats")
     assert int(after["tiles_rendered"]) - int(before["tiles_rendered"]) == 6
     assert math.isclose(float(after["tile_seconds_sum"]) - float(before["tile_seconds_sum"]), 2.1)
@@ -81,7 +81,8 @@ def test_a_stale_tile_in_a_batch_is_refused_alone_and_the_rest_complete(queue):
     assert taken is not None and taken.tile == 1 and taken.fence != tasks[1].fence
     a, b, c, d = tasks
     forged = "0" * 16 if c.fence != "0" * 16 else "1" * 16
-    out = queue.complete_many("stale0", "w1", [(a.tile, a.fence, 0.1), (b.tile, b.fence, 0.1), (c.tile, forged, 0.1), (d.tile, d.fence, 0.1)])
+    batch = [(a.tile, a.fence, 0.1), (b.tile, b.fence, 0.1), (c.tile, forged, 0.1), (d.tile, d.fence, 0.1)]
+    out = queue.complete_many("stale0", "w1", batch)
     assert [s for s, _, _ in out] == ["ok", "stale", "stale", "ok"]
     assert (out[0][1:], out[3][1:]) == ((1, 4), (2, 4))
     job = queue.get_job("stale0")
@@ -91,7 +92,8 @@ def test_a_stale_tile_in_a_batch_is_refused_alone_and_the_rest_complete(queue):
     # the taken-over tile completes for its new claimant only; the last one finalizes, once
     assert queue.complete_many("stale0", "w1", [(b.tile, taken.fence, 0.1)]) == [("stale", 0, 0)], "not w1's claim"
     assert queue.complete_many("stale0", "w2", [(b.tile, taken.fence, 0.1)]) == [("ok", 3, 4)]
-    assert queue.complete_many("stale0", "w1", [(c.tile, c.fence, 0.1), (c.tile, c.fence, 0.1)]) == [("finalize", 4, 4), ("duplicate", 0, 0)]
+    last = queue.complete_many("stale0", "w1", [(c.tile, c.fence, 0.1), (c.tile, c.fence, 0.1)])
+    assert last == [("finalize", 4, 4), ("duplicate", 0, 0)]
 
 
 def test_bad_input_in_a_batch_changes_nothing(queue):
