@@ -34,6 +34,7 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import contextlib
+import dataclasses
 import json
 import signal
 import tempfile
@@ -799,6 +800,8 @@ def _render_in_process(settings: Settings, scene_path: Path, scene, output: Path
     assets = AssetSource(base_dir=scene_path.parent, confine=not allow_outside)
     assets.prefetch_meshes(mesh_files(scene))
     from worker.bvh_sharing import DirectoryBvhShare
+    from worker.device import default_device
+    from worker.program_binaries import ProgramBinaries
     from worker.render import render_frame
 
     from . import __version__
@@ -814,7 +817,11 @@ def _render_in_process(settings: Settings, scene_path: Path, scene, output: Path
         task = bar.add_task("render", total=total)
         # Rendering the same geometry again (a new camera, more samples) reuses its BVH (docs/prepared-scenes.md).
         share = DirectoryBvhShare(settings.prepared_cache_dir, settings.prepared_cache_bytes) if settings.share_prepared else None
-        image, seconds = render_frame(scene, assets, progress=lambda done, n: bar.update(task, completed=done, total=n), bvh_share=share)
+        # the process's device, its programs loaded from their binaries where stored (worker/program_binaries.py);
+        # a copy: the process-wide device (what a test's later renders use) keeps building from source
+        device = dataclasses.replace(default_device(), binaries=ProgramBinaries.beside_pocl_cache())
+        progress = lambda done, n: bar.update(task, completed=done, total=n)  # noqa: E731
+        image, seconds = render_frame(scene, assets, device=device, progress=progress, bvh_share=share)
     try:  # (both checked before the render: what fails here is the disk itself, e.g. full)
         write_frame(output, image, scene, seconds, __version__)  # with film.denoise, the denoised layer too
         if preview:
@@ -927,8 +934,9 @@ app.command(name="denoise")(denoise_command)  # clfarm denoise IN.exr -o OUT.exr
 class _ExitAtOnce:
     """Set once ``render --in-process`` has written its image: the process then ends without the
     interpreter's teardown (freeing the scene's hundreds of MB, the device, every module: ~0.3 s
-    of a 1.3M-triangle render's wall time), once the prepared-BVH store it started has written
-    its file (worker/bvh_sharing.py) and the output streams are flushed."""
+    of a 1.3M-triangle render's wall time), once the stores it started have written their files
+    (the prepared BVH's, worker/bvh_sharing.py; the programs' binaries, worker/program_binaries.py)
+    and the output streams are flushed."""
 
     armed = False
 
@@ -937,7 +945,7 @@ class _ExitAtOnce:
         import threading
 
         for t in threading.enumerate():
-            if t.name.startswith(STORE_THREAD_PREFIX):
+            if t.name.startswith(STORE_THREAD_PREFIXES):
                 t.join()
         sys.stdout.flush()
         sys.stderr.flush()
@@ -945,8 +953,9 @@ class _ExitAtOnce:
 
 
 _exit_at_once = _ExitAtOnce()
-# the prepared-BVH store's thread (worker.bvh_sharing.STORE_THREAD); not imported: the farm commands never load the worker
-STORE_THREAD_PREFIX = "clfarm-bvh-store"
+# the threads that store what a render made for the next one: the prepared BVH's (worker.bvh_sharing.STORE_THREAD)
+# and the programs' binaries (worker.program_binaries.STORE_THREAD); not imported: the farm commands never load the worker
+STORE_THREAD_PREFIXES = ("clfarm-bvh-store", "clfarm-program-store")
 
 
 def main() -> None:

@@ -106,9 +106,9 @@ def test_render_in_process_ends_without_the_teardown_once_its_files_are_written(
     teardown (no atexit handler runs) once the EXR is written and the prepared BVH it built is
     stored; any other command ends as usual."""
     from service import cli
-    from worker import bvh_sharing
+    from worker import bvh_sharing, program_binaries
 
-    assert cli.STORE_THREAD_PREFIX == bvh_sharing.STORE_THREAD
+    assert cli.STORE_THREAD_PREFIXES == (bvh_sharing.STORE_THREAD, program_binaries.STORE_THREAD)
     out, cache = tmp_path / "out.exr", tmp_path / "bvh-cache"
     code = (
         "import atexit, sys\n"

@@ -25,6 +25,8 @@ def _prepare_environment(settings: Settings) -> None:
 if TYPE_CHECKING:
     import pyopencl as cl
 
+    from .program_binaries import ProgramBinaries
+
 
 class DeviceError(RuntimeError):
     pass
@@ -41,6 +43,9 @@ class Device:
     local_size: int
     _programs: dict = field(default_factory=dict)
     _lock: threading.Lock = field(default_factory=threading.Lock)
+    # where programs are loaded from as binaries, and stored once built from source
+    # (worker/program_binaries.py); None: always from source (PoCL's own cache)
+    binaries: ProgramBinaries | None = None
 
     @property
     def name(self) -> str:
@@ -54,17 +59,22 @@ class Device:
         return f"{self.name} ({self.compute_units} CU) on {self.platform_name}"
 
     def program(self, text: str, options: tuple[str, ...] = ()):
-        """Build (once per process) and return the program for this source text."""
+        """Build (once per process) and return the program for this source text: from its
+        stored binary where ``binaries`` has one, else from source (then stored there)."""
         import pyopencl as cl
 
         key = (text, options)
         with self._lock:
             prog = self._programs.get(key)
             if prog is None:
-                try:
-                    prog = cl.Program(self.ctx, text).build(options=list(options))
-                except cl.RuntimeError as e:  # build log in the message
-                    raise DeviceError(f"OpenCL program failed to build: {e}") from e
+                prog = self.binaries.load(self, text, options) if self.binaries is not None else None
+                if prog is None:
+                    try:
+                        prog = cl.Program(self.ctx, text).build(options=list(options))
+                    except cl.RuntimeError as e:  # build log in the message
+                        raise DeviceError(f"OpenCL program failed to build: {e}") from e
+                    if self.binaries is not None:
+                        self.binaries.store_later(self, prog, text, options)
                 self._programs[key] = prog
             return prog
 

@@ -1,0 +1,100 @@
+"""worker/program_binaries.py: programs stored as binaries and built from them again, on PoCL."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pyopencl as cl
+
+from worker.program_binaries import ProgramBinaries, program_key
+
+# float arithmetic whose last bits depend on the compiled code (a division, a sqrt, an exp)
+KERNEL = """
+__kernel void wobble(__global const float* x, __global float* y) {
+    int i = get_global_id(0);
+    float v = x[i];
+    y[i] = sqrt(v * 1.7f + 0.3f) / (1.0f + exp(-v)) + native_sin(v) * 1e-3f;
+}
+"""
+
+
+def _run(device, program) -> np.ndarray:
+    x = np.linspace(-3.0, 5.0, 256, dtype=np.float32)
+    mf = cl.mem_flags
+    xb = cl.Buffer(device.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=x)
+    yb = cl.Buffer(device.ctx, mf.WRITE_ONLY, x.nbytes)
+    cl.Kernel(program, "wobble")(device.queue, (len(x),), None, xb, yb)
+    y = np.empty_like(x)
+    cl.enqueue_copy(device.queue, y, yb)
+    device.queue.finish()
+    return y
+
+
+def _fresh(device, store):
+    """The same context and queue, an empty program cache, ``store`` as its binaries."""
+    return dataclasses.replace(device, binaries=store, _programs={})
+
+
+def _join_stores():
+    import threading
+
+    from worker.program_binaries import STORE_THREAD
+
+    for t in threading.enumerate():
+        if t.name == STORE_THREAD:
+            t.join(timeout=120)
+
+
+def test_a_stored_binary_builds_the_same_program(device, tmp_path):
+    """The first Device.program builds from source and stores the binary; a fresh program cache
+    over the same store builds from that binary, and the kernel's results are bit-identical."""
+    store = ProgramBinaries(tmp_path / "bins")
+    options = ("-cl-mad-enable",)
+    first = _fresh(device, store)
+    from_source = first.program(KERNEL, options)
+    _join_stores()
+    key = program_key(device, KERNEL, options)
+    assert store.path(key).is_file() and store.path(key).stat().st_size > 0
+    loaded = store.load(device, KERNEL, options)
+    assert loaded is not None and "wobble" in loaded.kernel_names
+    second = _fresh(device, store)
+    assert np.array_equal(_run(device, second.program(KERNEL, options)).view(np.uint32), _run(device, from_source).view(np.uint32))
+
+
+def test_the_key_follows_the_text_and_the_options(device):
+    base = program_key(device, KERNEL, ())
+    assert program_key(device, KERNEL, ()) == base
+    assert program_key(device, KERNEL + " ", ()) != base
+    assert program_key(device, KERNEL, ("-DX",)) != base
+
+
+def test_a_bad_binary_is_deleted_and_the_program_built_from_source(device, tmp_path):
+    """A truncated or foreign file under a program's key: load says None and removes it, and
+    Device.program builds from source (then stores a good binary in its place)."""
+    store = ProgramBinaries(tmp_path / "bins")
+    options = ("-DBAD_BINARY_TEST",)
+    path = store.path(program_key(device, KERNEL, options))
+    path.parent.mkdir(parents=True)
+    path.write_bytes(b"not a program binary" * 10)
+    assert store.load(device, KERNEL, options) is None
+    assert not path.exists()
+    path.write_bytes(b"\x00" * 64)
+    dev = _fresh(device, store)
+    expected = _run(device, cl.Program(device.ctx, KERNEL).build(options=list(options)))
+    assert np.array_equal(_run(device, dev.program(KERNEL, options)).view(np.uint32), expected.view(np.uint32))
+    _join_stores()
+    assert store.load(device, KERNEL, options) is not None
+
+
+def test_no_store_no_files(device):
+    """A device without binaries (every farm worker's) builds from source and stores nothing,
+    not even where `clfarm render --in-process` keeps its binaries."""
+    options = ("-DNO_STORE_TEST",)
+    dev = dataclasses.replace(device, _programs={})
+    assert dev.binaries is None
+    path = ProgramBinaries.beside_pocl_cache().path(program_key(device, KERNEL, options))
+    path.unlink(missing_ok=True)
+    dev.program(KERNEL, options)
+    _join_stores()
+    assert not path.exists()

@@ -1,0 +1,123 @@
+"""OpenCL program binaries kept between processes: a warm `clfarm render --in-process`
+loads its programs from them instead of building them from source.
+
+PoCL keeps its own cache of compiled programs (``POCL_CACHE_DIR``), but a build from
+source still runs clang's preprocessor over the whole text to find its entry there: ~35 ms
+for the film's splat program and ~80 ms for the path tracer's on this 2-core machine, on
+the thread that holds the GIL (pyopencl keeps it while PoCL builds), so nothing else of the
+start-up runs meanwhile. Built from the binary PoCL gave for them
+(``CL_PROGRAM_BINARIES``), the same programs take ~8 and ~50 ms and run the same machine
+code: the images are bit-identical (tests/test_program_binaries.py).
+
+A binary is filed under a hash of everything that makes it: the program's text (the
+includes expanded: `kernels.source`), its build options, the platform's and device's names
+and versions, and this machine's CPU (model and feature flags: a binary is machine code,
+and a cache folder can be shared between machines). A binary that does not build (a
+truncated file, a changed PoCL) is deleted and the program is built from source, as without
+this store; so is one whose file cannot be read.
+
+Storing costs PoCL ~1-2 s once per program text and options (it compiles the program's
+generic work-group functions for the binary), so it runs on a thread of its own
+(`STORE_THREAD`), after the build from source it follows; `clfarm` waits for it before
+exiting (service/cli.py), as for the prepared-BVH store. Only `clfarm render --in-process`
+uses a store (service/cli.py): a farm worker builds its programs once per process anyway.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+import threading
+from functools import cache
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from service.atomicfile import write_atomic
+
+if TYPE_CHECKING:
+    from .device import Device
+
+# the name of the thread that stores a program's binary (service/cli.py waits for it before exiting)
+STORE_THREAD = "clfarm-program-store"
+# kept beside PoCL's own cache entries (two-letter folders): `beside_pocl_cache`
+FOLDER = "clfarm-programs"
+# what a binary's key starts with: a format change makes earlier binaries unused
+KEY_VERSION = b"clfarm-program-binary-1\0"
+
+
+@cache
+def _machine() -> bytes:
+    """This machine's CPU as a binary's key takes it: /proc/cpuinfo's model and feature flags
+    of the first processor (elsewhere: what `platform` knows)."""
+    try:
+        with open("/proc/cpuinfo", "rb") as f:
+            first = f.read(1 << 16).split(b"\n\n", 1)[0]
+        return b"\n".join(line for line in first.splitlines() if line.startswith((b"model name", b"flags", b"vendor_id")))
+    except OSError:
+        import platform
+
+        return f"{platform.machine()} {platform.processor()}".encode()
+
+
+def program_key(device: Device, text: str, options: tuple[str, ...]) -> str:
+    """The hex digest a program's binary is filed under (see the module's docstring)."""
+    h = hashlib.sha256(KEY_VERSION)
+    dev = device.device
+    for part in (device.platform_name, dev.name, dev.vendor, dev.version, dev.driver_version, "\0".join(options)):
+        h.update(part.encode() + b"\0")
+    h.update(_machine() + b"\0")
+    h.update(text.encode())
+    return h.hexdigest()
+
+
+class ProgramBinaries:
+    """A folder of program binaries (one file per `program_key`)."""
+
+    def __init__(self, folder: str | os.PathLike):
+        self.folder = Path(folder)
+
+    @classmethod
+    def beside_pocl_cache(cls) -> ProgramBinaries:
+        """The store in PoCL's cache folder (``POCL_CACHE_DIR``, which `open_device` sets from the
+        ``pocl_cache_dir`` setting): one folder to clear for both."""
+        from service.settings import get_settings
+
+        return cls(Path(os.environ.get("POCL_CACHE_DIR") or get_settings().pocl_cache_dir) / FOLDER)
+
+    def path(self, key: str) -> Path:
+        return self.folder / key
+
+    def load(self, device: Device, text: str, options: tuple[str, ...]):
+        """The program built from its stored binary, or None (none stored, or one that does not
+        build: that file is deleted)."""
+        import pyopencl as cl
+
+        path = self.path(program_key(device, text, options))
+        try:
+            binary = path.read_bytes()
+        except OSError:
+            return None
+        try:
+            return cl.Program(device.ctx, [device.device], [binary]).build(options=list(options))
+        except (cl.Error, RuntimeError, ValueError):
+            with contextlib.suppress(OSError):
+                path.unlink()
+            return None
+
+    def store_later(self, device: Device, program, text: str, options: tuple[str, ...]) -> threading.Thread:
+        """Store ``program``'s binary on a thread of its own (`STORE_THREAD`), started and returned."""
+        key = program_key(device, text, options)
+        thread = threading.Thread(target=self._store, args=(program, key), daemon=True, name=STORE_THREAD)
+        thread.start()
+        return thread
+
+    def _store(self, program, key: str) -> None:
+        import pyopencl as cl
+
+        # a store that fails (a full disk, a read-only folder, a program PoCL will not give) only
+        # means the next process builds from source again
+        with contextlib.suppress(cl.Error, RuntimeError, OSError, ValueError):
+            binaries = program.get_info(cl.program_info.BINARIES)
+            if len(binaries) == 1 and len(binaries[0]):
+                write_atomic(self.path(key), bytes(binaries[0]), durable=False)
