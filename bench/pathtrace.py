@@ -14,8 +14,9 @@ is skipped. Each round then times whole processes as a user runs them: ``clfarm 
 SCENE --spp N --in-process`` against bench/mitsuba_scene.py's llvm_ad_rgb script (import,
 load, render, write the EXR), and prints ours / Mitsuba's wall time (the target is
 <= 1/1.5). ``--skip-scalar`` and ``--skip-cycles`` leave those anchors out;
-``--end-to-end-only`` runs only those whole processes, ``--rounds`` times interleaved, and
-prints their medians (wall, CPU, cores busy, ours / Mitsuba's wall).
+``--end-to-end-only`` runs only those whole processes, ``--rounds`` times interleaved after
+an untimed round that warms every cache, and prints their medians (wall, CPU, cores busy,
+ours / Mitsuba's wall).
 docs/benchmarks.md has the figures and how they were measured.
 
 Its peak RSS is that of a process that rendered the scene once before (the warm-up);
@@ -279,8 +280,13 @@ def _children_cpu() -> float:
 
 
 def whole_process(cmd: list[str]) -> tuple[float, float] | None:
-    """(wall s, CPU s) of a command run to its end, or None when it fails."""
-    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    """(wall s, CPU s) of a command run to its end, or None when it fails. Python may keep the
+    bytecode of what it imports (a PYTHONDONTWRITEBYTECODE of the caller's is dropped): "warm
+    caches" include Python's own, which a user's Python keeps by default, and without which an
+    editable install compiles clfarm's ~250 modules from source in every process (~0.1 s here);
+    Mitsuba's installed packages have theirs either way."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env["OPENBLAS_NUM_THREADS"] = "1"
     t0, c0 = time.perf_counter(), _children_cpu()
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=env)
     wall, cpu = time.perf_counter() - t0, _children_cpu() - c0
@@ -317,6 +323,8 @@ def end_to_end_rounds(scene_path: str, spp: int, rounds: int, skip_mitsuba: bool
     runs: dict[str, list[tuple[float, float]]] = {}
     ratios = []
     print(f"{Path(scene_path).name}, {spp} spp: whole processes, {rounds} rounds interleaved, {os.cpu_count()} CPUs, {_load()}")
+    # one untimed round first: warm caches (PoCL's programs and their binaries, the prepared BVH, Python's bytecode, LLVM's JIT)
+    end_to_end(scene_path, spp, plain, tmp)
     for rnd in range(rounds):
         e2e = end_to_end(scene_path, spp, plain, tmp)
         for label, got in e2e.items():

@@ -10,25 +10,34 @@ import pytest
 from worker.scene_compile import face_corners
 
 
+@pytest.mark.parametrize("aligned", [False, True])
 @pytest.mark.parametrize("dtype, width", [(np.float32, 3), (np.float64, 3), (np.float64, 2), (np.float64, 4)])
-def test_face_corners_are_fancy_indexings_bytes(dtype, width):
+def test_face_corners_are_fancy_indexings_bytes(dtype, width, aligned):
+    """Also gathered into an aligned array (``aligned``: what a one-shape scene's arrays are made as)."""
+    from worker.zero_copy import is_aligned
+
     rng = np.random.default_rng(7)
     rows = rng.normal(size=(500, width)).astype(dtype)
     rows[3] = -0.0  # signed zeros and NaN payloads travel as bits
     rows[4].view(np.uint32 if dtype == np.float32 else np.uint64)[:] = 0x7FC00001 if dtype == np.float32 else 0x7FF8000000000001
     faces = rng.integers(0, len(rows), (2000, 3))
     for f in (faces, faces[:, [0, 2, 1]], faces.astype(np.int32), faces[::3]):  # flipped winding: a strided view
-        got, want = face_corners(rows, f), rows[f]
+        got, want = face_corners(rows, f, aligned=aligned), rows[f]
         assert got.shape == want.shape == (len(f), 3, width) and got.dtype == want.dtype
         assert got.tobytes() == want.tobytes()
+        assert is_aligned(got) or not aligned
+    negative = faces - len(rows)  # fancy indexing counts a negative index from the end: so does face_corners
+    assert face_corners(rows, negative, aligned=aligned).tobytes() == rows[faces].tobytes()
 
 
-def test_face_corners_refuse_an_index_out_of_range_as_indexing_does():
+@pytest.mark.parametrize("aligned", [False, True])
+def test_face_corners_refuse_an_index_out_of_range_as_indexing_does(aligned):
     rows = np.zeros((4, 3))
-    with pytest.raises(IndexError):
-        rows[np.array([[0, 1, 4]])]
-    with pytest.raises(IndexError):
-        face_corners(rows, np.array([[0, 1, 4]]))
+    for bad in ([[0, 1, 4]], [[0, -5, 1]]):
+        with pytest.raises(IndexError):
+            rows[np.array(bad)]
+        with pytest.raises(IndexError):
+            face_corners(rows, np.array(bad), aligned=aligned)
 
 
 def test_the_device_triangles_are_the_compiled_ones_with_w_zero(device):

@@ -60,7 +60,7 @@ from .tangents import transform_tangents, vertex_tangents
 from .tessellation import needs_tessellation, tessellate_shape
 from .tessellation.terrain import tessellate_terrain
 from .texture_atlas import TextureAtlas
-from .zero_copy import aligned_empty, aligned_zeros
+from .zero_copy import aligned_empty, aligned_zeros, is_aligned
 
 # The device codes and records (kernels/layout/): the contract names types, the worker codes them.
 LIGHT_TRIANGLE, LIGHT_SPHERE, LIGHT_POINT, LIGHT_ENVIRONMENT, LIGHT_SPOT, LIGHT_DIRECTIONAL, LIGHT_DISK = (
@@ -460,11 +460,20 @@ def luminance(rgb) -> float:
 _BOX_FACES = (4 * np.arange(len(_BOX_QUADS)))[:, None, None] + _QUAD_TRIS[None]  # (6, 2, 3) corner rows
 
 
-def face_corners(rows: np.ndarray, faces: np.ndarray) -> np.ndarray:
+def face_corners(rows: np.ndarray, faces: np.ndarray, aligned: bool = False) -> np.ndarray:
     """(n, 3, ...) the rows of each face's corners: ``rows[faces]``, the same values (and the same
     IndexError on an index out of range), gathered by np.take: ~3x faster than fancy indexing on
-    a million triangles (0.06 instead of 0.18 s for a 1.3M mesh's float32 corners here)."""
-    return np.take(rows, faces, axis=0)
+    a million triangles (0.06 instead of 0.18 s for a 1.3M mesh's float32 corners here).
+    ``aligned``: into a new ALIGN-aligned array (worker/zero_copy.py), which `_joined` then takes
+    as it is when it is a scene's only chunk: no copy of a mesh's triangles (~47 MB on 1.3M)."""
+    if not aligned:
+        return np.take(rows, faces, axis=0)
+    out = aligned_empty((*faces.shape, *rows.shape[1:]), rows.dtype)
+    # np.take into ``out`` copies through a temporary unless it may wrap: the range is checked
+    # here instead (fancy indexing's: -len <= i < len; a negative index counts from the end)
+    if faces.size and (int(faces.max()) >= len(rows) or int(faces.min()) < -len(rows)):
+        raise IndexError(f"a face's index is out of bounds for {len(rows)} rows")
+    return np.take(rows, faces, axis=0, out=out, mode="wrap")
 
 
 def _shape_mesh(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
@@ -494,7 +503,8 @@ def _shape_mesh(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarray, n
             assert shape.format is not None  # the contract fills it in from the file's suffix
             mesh = assets.mesh(shape.file, shape.asset, shape.format)  # (prefetched by render --in-process)
             v, f, n, uv = mesh.vertices, mesh.faces, mesh.normals, mesh.uvs
-        uvs = face_corners(uv, f) if uv is not None else np.zeros((len(f), 3, 2), np.float32)  # (zeros: exact in float32)
+        # (zeros: exact in float32; aligned, so that `_joined` takes a one-shape scene's as they are)
+        uvs = face_corners(uv, f) if uv is not None else aligned_zeros((len(f), 3, 2), np.float32)
         return v, f, n, uvs
     if isinstance(shape, Rectangle):
         return _RECT, _QUAD_TRIS, None, _QUAD_UVS
@@ -543,6 +553,10 @@ def _joined(chunks: list, row_shape: tuple, dtype) -> np.ndarray:
     can be made over it without a copy); the list is emptied as its chunks are copied. A chunk
     may be an int instead: that many rows of zeros, never written (their pages take no RAM:
     `aligned_zeros`)."""
+    if len(chunks) == 1 and not isinstance(chunks[0], int):  # a scene of one shape: its array, when already as wanted
+        only = chunks[0]
+        if only.dtype == dtype and only.shape[1:] == row_shape and is_aligned(only):
+            return chunks.pop()
     rows = [c if isinstance(c, int) else len(c) for c in chunks]
     make = aligned_zeros if any(isinstance(c, int) for c in chunks) else aligned_empty
     out = make((sum(rows), *row_shape), dtype)
@@ -702,7 +716,7 @@ def compile_scene(
         # Per vertex, then gathered per corner: the same values as transforming every corner
         # (each row's product is its own), a third of the arithmetic and no (n, 3, 3) float64 copy.
         world_v = transform_points(matrix, verts)
-        world32 = face_corners(world_v.astype(np.float32), faces)
+        world32 = face_corners(world_v.astype(np.float32), faces, aligned=True)
         nrm4: np.ndarray | int = len(faces)  # without shading normals: zero rows, never written (_joined)
         normals = None
         if vnrms is not None:
@@ -727,11 +741,13 @@ def compile_scene(
         nrm_chunks.append(nrm4)
         uv_chunks.append(np.asarray(uvs, np.float32))
         col_chunks.append(colors)
-        info = np.empty((len(world), 4), np.int32)
+        info = aligned_empty((len(world), 4), np.int32)  # (aligned: `_joined` takes a one-shape scene's as it is)
         info[:] = (mat, -1, emission, flags | (PRIM_FLAG_VERTEX_COLOR if colors is not None else 0))
         info_chunks.append(info)
-        owner_chunks.append(np.full(len(world), si, np.int32))
-        del world, world32, world_v, nrm4, normals, uvs, info, verts, faces, vnrms  # the chunks hold what is kept
+        owned = aligned_empty(len(world), np.int32)
+        owned[:] = si
+        owner_chunks.append(owned)
+        del world, world32, world_v, nrm4, normals, uvs, info, owned, verts, faces, vnrms  # the chunks hold what is kept
 
     # each joined array's chunks let go before the next is joined: a mesh scene's peak memory
     chunk_lengths = [len(c) for c in tri_chunks]
