@@ -820,7 +820,12 @@ def _render_in_process(settings: Settings, scene_path: Path, scene, output: Path
         # the process's device, its programs loaded from their binaries where stored (worker/program_binaries.py);
         # a copy: the process-wide device (what a test's later renders use) keeps building from source
         device = dataclasses.replace(default_device(), binaries=ProgramBinaries.beside_pocl_cache())
-        progress = lambda done, n: bar.update(task, completed=done, total=n)  # noqa: E731
+        writer = _ImageWriterImport()
+
+        def progress(done: int, n: int) -> None:
+            bar.update(task, completed=done, total=n)
+            writer.start()
+
         image, seconds = render_frame(scene, assets, device=device, progress=progress, bvh_share=share)
     try:  # (both checked before the render: what fails here is the disk itself, e.g. full)
         write_frame(output, image, scene, seconds, __version__)  # with film.denoise, the denoised layer too
@@ -830,6 +835,23 @@ def _render_in_process(settings: Settings, scene_path: Path, scene, output: Path
         raise OutputPathError(f"the rendered image could not be written ({e.strerror or e})") from None
     console.print(f"wrote {output} in {seconds:.2f} s")
     _exit_at_once.armed = True
+
+
+class _ImageWriterImport:
+    """OpenImageIO imported on a thread of its own once the first tile is done (`start`), while
+    the lanes render the rest: ~30 ms of a warm render's start-up otherwise spent after the last
+    tile, on the critical path, before the EXR can be written (service/imaging/exr.py imports it
+    where it writes; an import still running then is waited for by Python's import lock)."""
+
+    started = False
+
+    def start(self) -> None:
+        if not self.started:
+            import importlib
+            import threading
+
+            self.started = True
+            threading.Thread(target=importlib.import_module, args=("OpenImageIO",), daemon=True, name="clfarm-oiio-import").start()
 
 
 def _render_on_farm(
