@@ -33,6 +33,9 @@ import os
 # anything imports numpy; a user's own OPENBLAS_NUM_THREADS wins.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+# first: the collector is paused while the CLI's dependencies import (service/startup_gc.py)
+from . import startup_gc  # isort: split
+
 import contextlib
 import dataclasses
 import json
@@ -989,6 +992,8 @@ def main() -> None:
             _exit_at_once(e.code)
         raise
 
+
+startup_gc.resume()  # (the start-up's objects frozen, the collector back on)
 
 if __name__ == "__main__":
     main()
