@@ -24,7 +24,8 @@ scene's field-naming messages are printed); 3 the farm cannot be reached (or
 `up` could not start it, or its API died).
 """
 
-from __future__ import annotations
+# Annotations are objects here, not strings (no `from __future__ import annotations`): typer reads
+# every command's at every start, and strings it would compile first (~6 ms of each `clfarm` command's start-up).
 
 import os
 

@@ -10,7 +10,8 @@ Exit codes: 0 written; 2 the input is not a clfarm frame (or not readable), or
 pyoidn is not installed (the message says how to install it).
 """
 
-from __future__ import annotations
+# Annotations are objects here, not strings (no `from __future__ import annotations`): typer reads
+# this command's at every start, and strings it would compile first (~6 ms of each `clfarm` command's start-up).
 
 from pathlib import Path
 
