@@ -24,7 +24,8 @@ scene's field-naming messages are printed); 3 the farm cannot be reached (or
 `up` could not start it, or its API died).
 """
 
-from __future__ import annotations
+# Annotations are objects here, not strings (no `from __future__ import annotations`): typer reads
+# every command's at every start, and strings it would compile first (~6 ms of each `clfarm` command's start-up).
 
 import os
 
@@ -33,7 +34,11 @@ import os
 # anything imports numpy; a user's own OPENBLAS_NUM_THREADS wins.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+# first: the collector is paused while the CLI's dependencies import (service/startup_gc.py)
+from . import startup_gc  # isort: split
+
 import contextlib
+import dataclasses
 import json
 import signal
 import tempfile
@@ -812,6 +817,8 @@ def _render_in_process(settings: Settings, scene_path: Path, scene, output: Path
     assets = AssetSource(base_dir=scene_path.parent, confine=not allow_outside)
     assets.prefetch_meshes(mesh_files(scene))
     from worker.bvh_sharing import DirectoryBvhShare
+    from worker.device import default_device
+    from worker.program_binaries import ProgramBinaries
     from worker.render import render_frame
 
     from . import __version__
@@ -827,7 +834,16 @@ def _render_in_process(settings: Settings, scene_path: Path, scene, output: Path
         task = bar.add_task("render", total=total)
         # Rendering the same geometry again (a new camera, more samples) reuses its BVH (docs/prepared-scenes.md).
         share = DirectoryBvhShare(settings.prepared_cache_dir, settings.prepared_cache_bytes) if settings.share_prepared else None
-        image, seconds = render_frame(scene, assets, progress=lambda done, n: bar.update(task, completed=done, total=n), bvh_share=share)
+        # the process's device, its programs loaded from their binaries where stored (worker/program_binaries.py);
+        # a copy: the process-wide device (what a test's later renders use) keeps building from source
+        device = dataclasses.replace(default_device(), binaries=ProgramBinaries.beside_pocl_cache())
+        writer = _ImageWriterImport()
+
+        def progress(done: int, n: int) -> None:
+            bar.update(task, completed=done, total=n)
+            writer.start()
+
+        image, seconds = render_frame(scene, assets, device=device, progress=progress, bvh_share=share)
     try:  # (both checked before the render: what fails here is the disk itself, e.g. full)
         write_frame(output, image, scene, seconds, __version__)  # with film.denoise, the denoised layer too
         if preview:
@@ -836,6 +852,23 @@ def _render_in_process(settings: Settings, scene_path: Path, scene, output: Path
         raise OutputPathError(f"the rendered image could not be written ({e.strerror or e})") from None
     console.print(f"wrote {output} in {seconds:.2f} s")
     _exit_at_once.armed = True
+
+
+class _ImageWriterImport:
+    """OpenImageIO imported on a thread of its own once the first tile is done (`start`), while
+    the lanes render the rest: ~30 ms of a warm render's start-up otherwise spent after the last
+    tile, on the critical path, before the EXR can be written (service/imaging/exr.py imports it
+    where it writes; an import still running then is waited for by Python's import lock)."""
+
+    started = False
+
+    def start(self) -> None:
+        if not self.started:
+            import importlib
+            import threading
+
+            self.started = True
+            threading.Thread(target=importlib.import_module, args=("OpenImageIO",), daemon=True, name="clfarm-oiio-import").start()
 
 
 def _render_on_farm(
@@ -940,8 +973,9 @@ app.command(name="denoise")(denoise_command)  # clfarm denoise IN.exr -o OUT.exr
 class _ExitAtOnce:
     """Set once ``render --in-process`` has written its image: the process then ends without the
     interpreter's teardown (freeing the scene's hundreds of MB, the device, every module: ~0.3 s
-    of a 1.3M-triangle render's wall time), once the prepared-BVH store it started has written
-    its file (worker/bvh_sharing.py) and the output streams are flushed."""
+    of a 1.3M-triangle render's wall time), once the stores it started have written their files
+    (the prepared BVH's, worker/bvh_sharing.py; the programs' binaries, worker/program_binaries.py)
+    and the output streams are flushed."""
 
     armed = False
 
@@ -950,7 +984,7 @@ class _ExitAtOnce:
         import threading
 
         for t in threading.enumerate():
-            if t.name.startswith(STORE_THREAD_PREFIX):
+            if t.name.startswith(STORE_THREAD_PREFIXES):
                 t.join()
         sys.stdout.flush()
         sys.stderr.flush()
@@ -958,8 +992,9 @@ class _ExitAtOnce:
 
 
 _exit_at_once = _ExitAtOnce()
-# the prepared-BVH store's thread (worker.bvh_sharing.STORE_THREAD); not imported: the farm commands never load the worker
-STORE_THREAD_PREFIX = "clfarm-bvh-store"
+# the threads that store what a render made for the next one: the prepared BVH's (worker.bvh_sharing.STORE_THREAD)
+# and the programs' binaries (worker.program_binaries.STORE_THREAD); not imported: the farm commands never load the worker
+STORE_THREAD_PREFIXES = ("clfarm-bvh-store", "clfarm-program-store")
 
 
 def main() -> None:
@@ -971,6 +1006,8 @@ def main() -> None:
             _exit_at_once(e.code)
         raise
 
+
+startup_gc.resume()  # (the start-up's objects frozen, the collector back on)
 
 if __name__ == "__main__":
     main()
