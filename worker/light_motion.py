@@ -15,9 +15,11 @@ The selection pmf is any fixed positive choice as long as the pdf uses it; a mov
 power at its **mean area over the K steps** (a light that grows over the shutter is picked for its mean power),
 and its sample's pdf uses its area at the sample's time (a turn's chord or a scale changes it).
 
-A point or spot light whose keyed position (a spot's: or axis) changes over the shutter takes them at the
-sample's time too: K rows of (position, axis), one per time step of the frame's step choice (the shapes' K),
-linear between them (`point_light_steps`); its intensity and colour are frame k's.
+A point, spot or directional light whose keyed state (position, axis, intensity or irradiance and its colour, a
+spot's angles, a directional light's angular radius: worker/light_keys.py) changes over the shutter takes it at
+the sample's time too: 3 rows per time step of the frame's step choice (K from the shapes' and the lights' own
+curvature), linear between them (`point_light_steps`); it is picked for its mean power over the steps
+(`mean_point_power`), so a light that is dark at frame k but flashes within the shutter is sampled.
 """
 
 from __future__ import annotations
@@ -30,12 +32,11 @@ import numpy as np
 from kernels.layout import lights as layout
 from kernels.layout import scene_records
 from service.scene import Scene
-from service.scene.shutter_keys import shutter_times
-from service.scene.timeline import scenes_at_times, targets_of
 
 from .bvh.disks import Disks
 from .bvh.ellipsoids import MovingSpheres, segment_interval
 from .bvh.moving_triangles import MovingTriangles
+from .light_keys import keyed_lights, light_states, record_order
 from .motion_blur import ShutterSteps
 
 log = logging.getLogger(__name__)
@@ -45,20 +46,26 @@ LIGHT_FLOAT4S = layout.LIGHT.size // 16
 SURFACE_ROWS = layout.MOTION_ROWS["LIGHT_MOTION_SURFACE_ROWS"]
 SPHERE_ROWS = layout.MOTION_ROWS["LIGHT_MOTION_SPHERE_ROWS"]
 PRIM_FLAG_MOVING = scene_records.PRIM_FLAGS["PRIM_FLAG_MOVING"]
-_TRIANGLE, _DISK, _SPHERE, _POINT, _SPOT = (layout.TYPES[f"LIGHT_{t}"] for t in ("TRIANGLE", "DISK", "SPHERE", "POINT", "SPOT"))
+_TRIANGLE, _DISK, _SPHERE, _POINT, _SPOT, _DIRECTIONAL = (
+    layout.TYPES[f"LIGHT_{t}"] for t in ("TRIANGLE", "DISK", "SPHERE", "POINT", "SPOT", "DIRECTIONAL")
+)
 
 
 @dataclass
 class LightMotion:
     """``rows`` (r, 4) float32: the light motion table (after the records in the lights buffer); ``mean_area``
-    (n,) float64: each moving light's area averaged over the K steps (NaN for the still ones)."""
+    (n,) float64: each moving light's area averaged over the K steps (NaN for the still ones); ``keyed`` the record
+    indices of the point, spot and directional lights whose state changes over the steps (their K states are in
+    ``rows``, from the record's ``motion``) and ``keyed_states`` (m, K, 3, 4) float64 those states."""
 
     rows: np.ndarray
     mean_area: np.ndarray
+    keyed: np.ndarray
+    keyed_states: np.ndarray
 
     @classmethod
     def none(cls, n: int) -> LightMotion:
-        return cls(np.zeros((0, 4), np.float32), np.full(n, np.nan))
+        return cls(np.zeros((0, 4), np.float32), np.full(n, np.nan), np.zeros(0, np.int64), np.zeros((0, 2, 3, 4)))
 
 
 def _intervals(times: np.ndarray) -> np.ndarray:
@@ -90,7 +97,7 @@ def _lookup(keys: np.ndarray, wanted: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 
 def light_motion(
-    lights: np.ndarray, triangles: MovingTriangles, disks: Disks, spheres: MovingSpheres, point_steps: np.ndarray | None = None
+    lights: np.ndarray, triangles: MovingTriangles, disks: Disks, spheres: MovingSpheres, point_steps: PointLightSteps | None = None
 ) -> LightMotion:
     """The light motion table of the emitting triangles, disks and spheres of ``lights`` (the records,
     (n, LIGHT_FLOAT4S, 4) float32, updated in place: ``motion``, ``segments`` and PRIM_FLAG_MOVING of the moving
@@ -162,38 +169,43 @@ def light_motion(
         place(sph[found], block, (4.0 * np.pi * r * r).mean(0))
 
     if point_steps is not None:
-        _place_point_lights(rec, kind, point_steps, place_keys)
+        out.keyed, out.keyed_states = _place_point_lights(rec, kind, point_steps, place_keys)
 
     if blocks:
         out.rows = np.concatenate(blocks).astype(np.float32)
     return out
 
 
-def point_light_steps(scene: Scene, steps: ShutterSteps | None) -> np.ndarray | None:
-    """(K, m, 2, 3) float64: the point lights' then the spot lights' (the records' order, scene_compile._lights)
-    position and unit axis at the shutter's K time steps, or None where no track animates a light. The same step
-    choice as the shapes' (``steps``: worker.motion_blur.shutter_steps); the ends are its own scenes."""
-    if steps is None or scene.animation is None or not any(t.owner[0] == "lights" for t in targets_of(scene)[0]):
+@dataclass
+class PointLightSteps:
+    """The keyed point, spot and directional lights at the frame's K time steps: ``order`` their positions among
+    those lights' records (points, spots, directionals: scene_compile._lights' order), ``states`` (K, m, 3, 4)
+    float64 their `light_keys.light_states`."""
+
+    order: np.ndarray
+    states: np.ndarray
+
+
+def point_light_steps(scene: Scene, steps: ShutterSteps | None) -> PointLightSteps | None:
+    """The keyed point, spot and directional lights' states at the shutter's K time steps (`PointLightSteps`), or
+    None where the shutter is closed or no track animates one. The same step choice as the shapes' (``steps``:
+    worker.motion_blur.shutter_steps, which reads the lights' curvature too); their tracks' own values."""
+    if steps is None:
         return None
-    times = shutter_times(scene, np.asarray(steps.times, np.float64))
-    scenes = list(steps.ends) if len(times) == 2 else list(scenes_at_times(scene, times))
-
-    def frame(s: Scene) -> np.ndarray:
-        rows = [[p.position, (0.0, 0.0, 0.0)] for p in s.point_lights()] + [[p.position, p.axis()] for p in s.spot_lights()]
-        return np.array(rows, np.float64)
-
-    return np.stack([frame(s).reshape(-1, 2, 3) for s in scenes])
+    keyed = keyed_lights(scene)
+    if not keyed:
+        return None
+    order = record_order(scene)
+    return PointLightSteps(np.array([order.index(i) for i in keyed], np.int64), light_states(scene, steps.times, keyed))
 
 
-def _place_point_lights(rec: np.ndarray, kind: np.ndarray, steps: np.ndarray, place) -> None:
-    """The point and spot lights whose position or axis changes over the steps ``steps`` (`point_light_steps`): K rows
-    of (position, 0), (axis, 0) each (kernels/lights/light.cl: light_moving_position, linear between steps)."""
-    which = np.nonzero((kind == _POINT) | (kind == _SPOT))[0]
-    if not len(which) or steps.shape[1] != len(which):
-        return
-    moves = np.any(steps != steps[:1], axis=(0, 2, 3))
-    if not moves.any():
-        return
-    block = np.zeros((int(moves.sum()), steps.shape[0], 2, 4), np.float32)
-    block[:, :, :, :3] = np.transpose(steps[:, moves], (1, 0, 2, 3))
-    place(which[moves], block)
+def _place_point_lights(rec: np.ndarray, kind: np.ndarray, steps: PointLightSteps, place) -> tuple[np.ndarray, np.ndarray]:
+    """The point, spot and directional lights whose state changes over the steps ``steps``: K rows of their states
+    each (kernels/lights/light.cl: light_moving_point_light, linear between steps). Returns their record indices
+    and their states (m, K, 3, 4)."""
+    which = np.nonzero((kind == _POINT) | (kind == _SPOT) | (kind == _DIRECTIONAL))[0][steps.order]
+    moves = np.any(steps.states != steps.states[:1], axis=(0, 2, 3))
+    states = np.transpose(steps.states[:, moves], (1, 0, 2, 3))  # (m, K, 3, 4)
+    if moves.any():
+        place(which[moves], states.astype(np.float32))
+    return which[moves], states

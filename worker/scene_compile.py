@@ -52,6 +52,7 @@ from .bvh.ellipsoids import Ellipsoids, MovingSpheres
 from .bvh.moving_triangles import MovingTriangles
 from .fresnel_diffuse import diffuse_fresnel_reflectance
 from .geometry import find_parallelograms
+from .light_keys import mean_power
 from .light_motion import light_motion, point_light_steps
 from .motion_blur import Ends, camera_motion, motion_table, moving_disks, moving_spheres, moving_triangles, shutter_steps
 from .rough_coat_transmittance import RES as ROUGH_COAT_RES
@@ -792,6 +793,10 @@ def compile_scene(
     if mean.any():  # picked for their power at their mean area over the steps
         frame_area = lights[mean, 1, 3].astype(np.float64)
         power[mean] = np.where(frame_area > 0, power[mean] * moved.mean_area[mean] / np.where(frame_area > 0, frame_area, 1.0), power[mean])
+    if len(moved.keyed):  # and keyed point lights for their mean power over the steps (dark at k, lit in the shutter)
+        lo, hi = _bounds(triangles, spheres_a)
+        radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-3)
+        power[moved.keyed] = mean_power(lights[moved.keyed, 0, 0], moved.keyed_states, radius)
     env = -1
     for i, rec in enumerate(lights):
         if int(rec[0, 0]) == LIGHT_ENVIRONMENT:

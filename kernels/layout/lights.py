@@ -16,7 +16,10 @@ never reads them). Per segment a header row (t_lo, t_hi, 1 / (t_hi - t_lo), 0), 
 float32 interval, then a triangle's v0, e1, e2 at the segment's first step and their changes to its
 second (6 rows), a disk's c, a, b and their changes (6 rows), a sphere's (c, r0) and (dc, r1) (2 rows):
 the words the BVH's MOVING_TRIANGLE, MOVING_DISK and MOVING_SPHERE records interpolate
-(kernels/layout/bvh.py), so a sampled point lies on the surface its shadow ray meets. `ENVMAP`: the header
+(kernels/layout/bvh.py), so a sampled point lies on the surface its shadow ray meets. A point, spot or
+directional light whose keyed fields change over the shutter has 3 rows at each of its K time steps instead (``segments``
+K - 1): (position, outer angle), (axis, inner angle), (intensity or irradiance, 0), the angles in radians
+(a spot's cutoff and beam, a directional light's angular radius; worker/light_keys.py). `ENVMAP`: the header
 of the environment image buffer (kernels/lights/envmap.cl: envmap_of). `ALIAS`: the alias table of the selection pmf
 (Walker/Vose): the probability of keeping column i, and its alias (int bits).
 """
@@ -81,6 +84,9 @@ ENVMAP = Record(
 ALIAS = Record("AliasEntry", "ALIAS", 8, (Field("keep", "float", 0), Field("alias", "int", 4)), doc="one alias-table column")
 
 # rows per time segment of a moving emitter in the light motion table (the header row included)
-MOTION_ROWS = Constants({"LIGHT_MOTION_SURFACE_ROWS": 7, "LIGHT_MOTION_SPHERE_ROWS": 3}, "light motion table rows per segment")
+# (a point, spot or directional light: rows per time step, worker/light_keys.py)
+MOTION_ROWS = Constants(
+    {"LIGHT_MOTION_SURFACE_ROWS": 7, "LIGHT_MOTION_SPHERE_ROWS": 3, "LIGHT_MOTION_POINT_ROWS": 3}, "light motion table rows per segment"
+)
 
 FAMILY = (TYPES, LIGHT, ALIAS, ENVMAP, MOTION_ROWS)

@@ -6,8 +6,9 @@
 //   disk emitter      uniform point on the disk (concentric map; pdf 1/A, A = pi |a x b|), converted
 //   sphere emitter    uniform direction in the cone it subtends (pdf 1/(2 pi (1 - cos_max)));
 //                     from inside the sphere, a uniform point on it
-//   point light       its position (a delta light: no MIS); a keyed one at the sample's time
+//   point light       its position (a delta light: no MIS)
 //   spot light        its position, intensity times Mitsuba's falloff (delta)
+//                     (a point, spot or directional light keyed over the shutter: its state at the sample's time)
 //   directional       the direction against its travel; with an angular radius r, a
 //                     uniform direction in the cone of half-angle r around it, of radiance
 //                     E / (pi sin^2 r) over pdf 1 / (2 pi (1 - cos r)): counted as a delta
@@ -190,9 +191,18 @@ inline void light_moving_point(const SceneData* sd, li light, li disk, lf time, 
     *area = disk ? PI_F * len : 0.5f * len;
 }
 
-// A moving point or spot light's position at `time` and its unit axis (a spot's; lanes `moving`): its K rows
-// of (position, axis), one per time step (evenly spaced over the shutter), linear between them.
-inline lv3 light_moving_position(const SceneData* sd, li light, lf time, li moving, lv3* axis) {
+// A point, spot or directional light whose keyed state changes over the shutter (lanes `moving`), at `time`:
+// its LIGHT_MOTION_POINT_ROWS rows at each of its K time steps (evenly spaced over the shutter: worker/light_keys.py),
+// linear between them, the axis renormalised and the angles' cosines taken after (a linear angle track is exact).
+typedef struct {
+    lv3 p;          // a point or spot light's position
+    lv3 axis;       // a spot's axis, a directional light's travel direction (unit)
+    lv3 Le;         // intensity or irradiance
+    lf cos_outer;   // a spot's cos cutoff, a directional light's cos angular radius
+    lf cos_inner;   // a spot's cos beam width
+} MovingPointLight;
+
+inline MovingPointLight light_moving_point_light(const SceneData* sd, li light, lf time, li moving) {
     const lv4 m = gather_f4(sd->lights, LIGHT_REC_FLOAT4S * (moving ? light : LI(0)) + LIGHT_REC_MOTION / 4);
     const li segs = moving ? lf_to_li(m.y) : LI(1);
     const lf x = time * li_to_lf(segs);
@@ -200,10 +210,18 @@ inline lv3 light_moving_position(const SceneData* sd, li light, lf time, li movi
     j = j > segs - 1 ? segs - 1 : j;
     j = j < 0 ? LI(0) : j;
     const lf f = x - li_to_lf(j);
-    const li r = (moving ? lf_as_li(m.x) : LI(0)) + 2 * j;
-    const lv3 p0 = gather_f3(sd->lights, r), a0 = gather_f3(sd->lights, r + 1);
-    *axis = v3_normalize(v3_add(a0, v3_scale(v3_sub(gather_f3(sd->lights, r + 3), a0), f)));
-    return v3_add(p0, v3_scale(v3_sub(gather_f3(sd->lights, r + 2), p0), f));
+    const li r = (moving ? lf_as_li(m.x) : LI(0)) + LIGHT_MOTION_POINT_ROWS * j;
+    const li r1 = r + LIGHT_MOTION_POINT_ROWS;
+    const lv4 p0 = gather_f4(sd->lights, r), p1 = gather_f4(sd->lights, r1);          // position, outer angle
+    const lv4 a0 = gather_f4(sd->lights, r + 1), a1 = gather_f4(sd->lights, r1 + 1);  // axis, inner angle
+    const lv3 e0 = gather_f3(sd->lights, r + 2), e1 = gather_f3(sd->lights, r1 + 2);  // intensity
+    MovingPointLight out;
+    out.p = v3_add(v4_xyz(p0), v3_scale(v3_sub(v4_xyz(p1), v4_xyz(p0)), f));
+    out.axis = v3_normalize(v3_add(v4_xyz(a0), v3_scale(v3_sub(v4_xyz(a1), v4_xyz(a0)), f)));
+    out.Le = v3_add(e0, v3_scale(v3_sub(e1, e0), f));
+    out.cos_outer = cos(p0.w + (p1.w - p0.w) * f);
+    out.cos_inner = cos(a0.w + (a1.w - a0.w) * f);
+    return out;
 }
 
 // The area at `time` of moving emitter `light` (a triangle or a disk, `disk` the disk lanes).
@@ -410,10 +428,18 @@ inline li light_sample(const SceneData* sd, lv3 x, lf time, lf u_sel, lv2 u, Lig
     li point = (type == LIGHT_POINT) | (type == LIGHT_SPOT);
     if (lany(point))
         p = v3_sel(point, LIGHT_TABLES(sd) ? lane_table3(LT_ROW(sd, LT_LIGHT_P), light) : gather_f3(sd->lights, LIGHT_REC_FLOAT4S * light + LIGHT_REC_POSITION / 4), p);
+    lv3 Le = hd.Le;
 #ifdef SCENE_MOTION
-    const li pmoving = point & ((flags & PRIM_FLAG_MOVING) != 0);  // a keyed position over the shutter
-    lv3 paxis = v3_splat(LF(0.0f));
-    if (lany(pmoving)) p = v3_sel(pmoving, light_moving_position(sd, light, time, pmoving, &paxis), p);
+    // a point, spot or directional light keyed over the shutter: its state at the time
+    const li pmoving = (point | (type == LIGHT_DIRECTIONAL)) & ((flags & PRIM_FLAG_MOVING) != 0);
+    MovingPointLight ml;
+    ml.p = ml.axis = ml.Le = v3_splat(LF(0.0f));
+    ml.cos_outer = ml.cos_inner = LF(1.0f);
+    if (lany(pmoving)) {
+        ml = light_moving_point_light(sd, light, time, pmoving);
+        p = v3_sel(pmoving & point, ml.p, p);
+        Le = v3_sel(pmoving, ml.Le, Le);
+    }
 #endif
 
     lv3 d = v3_sub(p, x);
@@ -423,7 +449,7 @@ inline li light_sample(const SceneData* sd, lv3 x, lf time, lf u_sel, lv2 u, Lig
     lf inv = 1.0f / dist;
     ls->wi = v3_scale(d, inv);
     ls->dist = dist;
-    ls->Le = hd.Le;
+    ls->Le = Le;
 #ifdef SCENE_MAPS
     ls->Le = v3_mul(ls->Le, light_emission_scale(sd, type, index, p));  // a textured emitter (scene/surface_maps.cl)
 #endif
@@ -439,27 +465,34 @@ inline li light_sample(const SceneData* sd, lv3 x, lf time, lf u_sel, lv2 u, Lig
             const lv4 pc = gather_f4(sd->lights, rec + LIGHT_REC_POSITION / 4);   // position, cos_outer
             const lv4 dc = gather_f4(sd->lights, rec + LIGHT_REC_DIRECTION / 4);  // axis, cos_inner
             lv3 spot_axis = v4_xyz(dc);
+            lf cos_outer = pc.w, cos_inner = dc.w;
 #ifdef SCENE_MOTION
-            spot_axis = v3_sel(pmoving, paxis, spot_axis);  // (a moving spot's axis at the time)
+            spot_axis = v3_sel(pmoving, ml.axis, spot_axis);  // (a keyed spot's axis and cone at the time)
+            cos_outer = pmoving ? ml.cos_outer : cos_outer;
+            cos_inner = pmoving ? ml.cos_inner : cos_inner;
 #endif
-            lf f = spot_falloff(-v3_dot(spot_axis, ls->wi), pc.w, dc.w);
+            lf f = spot_falloff(-v3_dot(spot_axis, ls->wi), cos_outer, cos_inner);
             falloff = spot ? f : falloff;
         }
-        ls->Le = v3_sel(point, v3_scale(hd.Le, falloff / d2), ls->Le);
+        ls->Le = v3_sel(point, v3_scale(Le, falloff / d2), ls->Le);
         ls->pdf = point ? pmf : ls->pdf;
         ls->delta = point;
     }
     li sun = type == LIGHT_DIRECTIONAL;
     if (lany(sun)) {
         const li rec = LIGHT_REC_FLOAT4S * (sun ? light : LI(0));
-        const lf cos_r = gather_f4(sd->lights, rec + LIGHT_REC_POSITION / 4).w;
-        const lv3 axis = v3_neg(gather_f3(sd->lights, rec + LIGHT_REC_DIRECTION / 4));   // toward the sun
+        lf cos_r = gather_f4(sd->lights, rec + LIGHT_REC_POSITION / 4).w;
+        lv3 axis = v3_neg(gather_f3(sd->lights, rec + LIGHT_REC_DIRECTION / 4));   // toward the sun
+#ifdef SCENE_MOTION
+        axis = v3_sel(pmoving, v3_neg(ml.axis), axis);  // (a keyed sun's direction and disk at the time)
+        cos_r = pmoving ? ml.cos_outer : cos_r;
+#endif
         lv3 t, bt;
         onb_from_normal(axis, &t, &bt);
         const lv3 w = to_world(square_to_uniform_cone(u, cos_r), t, bt, axis);
         ls->wi = v3_sel(sun, v3_sel(cos_r < 1.0f, w, axis), ls->wi);
         ls->dist = sun ? LF(RAY_TMAX_F) : ls->dist;
-        ls->Le = v3_sel(sun, v3_scale(hd.Le, 2.0f / (1.0f + cos_r)), ls->Le);
+        ls->Le = v3_sel(sun, v3_scale(Le, 2.0f / (1.0f + cos_r)), ls->Le);
         ls->pdf = sun ? pmf : ls->pdf;
         ls->delta |= sun;
         ok = sun ? pmf > 0.0f : ok;

@@ -1,0 +1,73 @@
+"""Point, spot and directional lights whose keyed state changes while the shutter is open (worker/light_keys.py,
+kernels/lights/light.cl: light_moving_point_light): intensity and colour, a spot's angles, a directional light's
+direction and irradiance, taken at the sample's time from the frame's K steps, linear between them.
+
+* A point light that flashes (dark at the frame itself: picked for its mean power), a spot whose cone widens and
+  fades, and a sun that swings and brightens, over a floor with a box's shadow, converge to the average of stills;
+  the frame's own state is far off.
+* tiled == untiled.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from service.scene import validate_scene
+from service.scene.timeline import scene_at
+from tests.motion_stills import FRAME, block_error
+from tests.test_motion_emitters import average_of_stills, over_a_floor, render_at
+from worker.light_motion import PRIM_FLAG_MOVING
+from worker.scene_compile import compile_scene
+
+BOX = {"type": "box", "min": [-0.15, -0.15, 0.0], "max": [0.15, 0.15, 0.3], "material": {"type": "diffuse", "reflectance": 0.5}}
+
+
+def keyed_lights(kind: str, spp: int, shutter=(-0.5, 0.5), tile: int = 32, steps: int | None = 9) -> dict:
+    """A still box on a floor, lit by lights whose tracks change within frame FRAME's shutter (linear keys on its
+    steps, so K = 9 follows them exactly): ``kind`` "point" (a steady point light, and one that flashes orange
+    between the shutter's open and the frame, dark at both), "spot" (its cutoff 15° → 60°, beam ¾ of it, fading
+    1 → 0.3), "directional" (its direction swinging 60° across the box, its irradiance 0.4 → 1.6)."""
+    d = over_a_floor(BOX, spp, shutter, tile)
+    if steps:
+        d["camera"]["shutter"]["steps"] = steps
+    if kind == "point":
+        d["lights"] = [
+            {"type": "point", "position": [-0.7, 0.2, 0.9], "intensity": 0.4},
+            {"type": "point", "position": [0.6, 0.3, 0.6], "intensity": 0.0},
+        ]
+        flash = [(1.5, [0, 0, 0]), (1.75, [4.0, 1.5, 0.3]), (2.0, [0, 0, 0]), (2.5, [0, 0, 0])]
+        tracks = [{"target": "lights[1].intensity", "keys": [{"frame": f, "value": v} for f, v in flash]}]
+    elif kind == "spot":
+        d["lights"] = [{"type": "spot", "position": [0.4, -0.3, 1.0], "target": [0.1, 0.0, 0.0], "intensity": 1.0}]
+        tracks = [
+            {"target": "lights[0].cutoff_angle", "keys": [{"frame": 1.5, "value": 15.0}, {"frame": 2.5, "value": 60.0}]},
+            {"target": "lights[0].intensity", "keys": [{"frame": 1.5, "value": [1.5, 1.5, 1.5]}, {"frame": 2.5, "value": [0.45, 0.3, 0.3]}]},
+        ]
+    else:
+        d["lights"] = [{"type": "directional", "direction": [0.6, 0.2, -1.0], "irradiance": 1.0}]
+        tracks = [
+            {"target": "lights[0].direction", "keys": [{"frame": 1.5, "value": [0.6, 0.2, -1.0]}, {"frame": 2.5, "value": [-0.6, 0.2, -1.0]}]},
+            {"target": "lights[0].irradiance", "keys": [{"frame": 1.5, "value": [0.4, 0.4, 0.4]}, {"frame": 2.5, "value": [1.6, 1.2, 1.0]}]},
+        ]
+    d["animation"]["tracks"] = tracks
+    return d
+
+
+@pytest.mark.parametrize("kind", ["point", "spot", "directional"])
+def test_a_keyed_light_state_is_blurred_as_the_average_of_stills(kind):
+    cs = compile_scene(scene_at(validate_scene(keyed_lights(kind, 4)), FRAME))
+    moving = (cs.lights[:, 0, 2].astype(np.int64) & PRIM_FLAG_MOVING) != 0
+    assert moving.sum() == 1 and len(cs.light_motion) == 9 * 3  # one light keyed, 3 rows at each of the 9 steps
+    assert cs.lights[moving, 0, 3][0] > 0  # (the flash, dark at the frame, is picked for its mean power)
+    stills = average_of_stills(keyed_lights(kind, 16, shutter=(0.0, 0.0)))
+    blur = render_at(keyed_lights(kind, 64))
+    sharp = render_at(keyed_lights(kind, 64, shutter=(0.0, 0.0)))  # the frame's state
+    err, err_sharp = block_error(blur, stills, 8), block_error(sharp, stills, 8)
+    assert err < 0.2 * err_sharp, (err, err_sharp)
+    assert abs(blur[..., :3].mean() / stills[..., :3].mean() - 1) < 0.03, (blur[..., :3].mean(), stills[..., :3].mean())
+
+
+def test_a_keyed_light_state_is_the_same_tiled_and_untiled():
+    for kind in ("point", "spot", "directional"):
+        assert np.array_equal(render_at(keyed_lights(kind, 4)), render_at(keyed_lights(kind, 4, tile=8))), kind
