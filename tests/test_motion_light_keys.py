@@ -71,3 +71,33 @@ def test_a_keyed_light_state_is_blurred_as_the_average_of_stills(kind):
 def test_a_keyed_light_state_is_the_same_tiled_and_untiled():
     for kind in ("point", "spot", "directional"):
         assert np.array_equal(render_at(keyed_lights(kind, 4)), render_at(keyed_lights(kind, 4, tile=8))), kind
+
+
+def on_a_quarter_circle(spp: int, shutter=(-0.5, 0.5), steps: int | None = None) -> dict:
+    """A point light going a quarter circle of radius 0.8 about the box during frame FRAME's shutter (Catmull-Rom
+    through 9 keys on the arc), nothing else moving, the step choice left to the scene unless ``steps``."""
+    d = keyed_lights("point", spp, shutter, steps=steps)
+    d["lights"] = [{"type": "point", "position": [0.8, 0.0, 0.6], "intensity": 0.8}]
+    angles = np.linspace(-0.25, 1.25, 13) * np.pi / 2  # keys from before the open to after the close
+    keys = [{"frame": 1.5 + a / (np.pi / 2), "value": [0.8 * np.cos(a), 0.8 * np.sin(a), 0.6]} for a in angles]
+    d["animation"]["tracks"] = [{"target": "lights[0].position", "interpolation": "catmull_rom", "keys": keys}]
+    return d
+
+
+def test_a_light_on_a_curved_track_gets_its_own_steps():
+    from worker.motion_blur import light_steps
+
+    scene = scene_at(validate_scene(on_a_quarter_circle(4)), FRAME)
+    cs = compile_scene(scene)
+    k = len(cs.light_motion) // 3
+    # about 1 + sqrt(0.31 r / (1e-3 size)): r = 0.8 over a 6 × 6 floor
+    assert 5 <= k <= 9 and k == light_steps(scene, cs.triangles), k
+    linear = keyed_lights("spot", 4, steps=None)  # (its cone's angle and its intensity linear: the chord is exact)
+    assert light_steps(scene_at(validate_scene(linear), FRAME)) == 2
+    swing = keyed_lights("directional", 4, steps=None)  # (its direction linear, its unit axis turning 62°)
+    assert light_steps(scene_at(validate_scene(swing), FRAME)) > 10
+    stills = average_of_stills(on_a_quarter_circle(16, shutter=(0.0, 0.0)))
+    blur = render_at(on_a_quarter_circle(64))
+    chord = render_at(on_a_quarter_circle(64, steps=2))  # the one chord of K = 2 cuts the arc
+    err, err_chord = block_error(blur, stills, 8), block_error(chord, stills, 8)
+    assert err < 0.2 * err_chord, (err, err_chord)

@@ -4,7 +4,7 @@ A frame k with ``camera.shutter`` {open: a, close: b} (a < b) keeps its animatio
 tracks (`service.scene.timeline.scene_at`). The host evaluates the animation at K
 evenly spaced **time steps** over the shutter, u_i = i / (K - 1) of it (`shutter_steps`;
 K from ``camera.shutter.steps``, or chosen per frame by `auto_steps` from how far the
-moving shapes' paths bend away from their chords), and what moves goes linearly from
+moving shapes' paths bend away from their chords, and by `light_steps` from the keyed lights'), and what moves goes linearly from
 one step to the next: multi-segment linear motion blur, as Embree's. A moving sphere or
 triangle becomes K - 1 **segment** primitives of the BVH, each over the union of its
 boxes at its segment's two ends (much tighter than one box over the whole shutter) and
@@ -25,7 +25,8 @@ each step, linear between them (`moving_spheres`). A moving disk's centre and ha
 carried to each step as its bounding square's triangles would be, linear between them
 (`moving_disks`); its square's triangles keep their motion rows for shading (`motion_table`).
 An emitting triangle shape, disk or sphere moves so too, and light sampling takes its points from the same
-segment words at the sample's time (worker/light_motion.py).
+segment words at the sample's time (worker/light_motion.py). A keyed point, spot or directional light takes its
+state at the K steps (worker/light_keys.py), and its own curvature counts in the choice of K (`light_steps`).
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ from service.settings import get_settings
 from .bvh.disks import Disks
 from .bvh.ellipsoids import MovingSpheres
 from .bvh.moving_triangles import MovingTriangles
+from .light_keys import keyed_lights, light_bend, light_states
 
 # CHORD_TOLERANCE, AUTO_MAX_STEPS, PROBE_INTERVALS (service/scene/shutter_keys.py): the default steps' tolerance,
 # cap and probe times, the moving shapes' (`auto_steps`) as the camera's keys'
@@ -88,8 +90,9 @@ def _matrices_at(scene: Scene, moving: list[int], u: np.ndarray) -> dict[int, np
 
 def shutter_steps(scene: Scene, triangles: np.ndarray | None = None, shape_of_triangle: np.ndarray | None = None) -> Ends:
     """The frame's shutter steps (`ShutterSteps`), or None when the shutter is closed or nothing is animated.
-    K is ``camera.shutter.steps`` or, unset, `auto_steps` (which reads the moving shapes' sizes: the frame's
-    ``triangles`` and the shape of each, ``shape_of_triangle``; without them it sizes triangle shapes as a unit).
+    K is ``camera.shutter.steps`` or, unset, the larger of `auto_steps` (which reads the moving shapes' sizes: the
+    frame's ``triangles`` and the shape of each, ``shape_of_triangle``; without them it sizes triangle shapes as a
+    unit) and `light_steps` (the keyed lights' own curvature).
     The ends re-validate every animated object (a 100k-vertex mesh: ~0.1 s), once per compile."""
     if not shutter_open(scene) or scene.animation is None or not scene.animation.tracks:
         return None
@@ -109,7 +112,7 @@ def shutter_steps(scene: Scene, triangles: np.ndarray | None = None, shape_of_tr
         m = probes.get(i)
         if m is not None and not np.all(m == m[0]):
             moving.append(i)
-    k = shutter.steps or auto_steps(scene, moving, triangles, shape_of_triangle, probes)
+    k = shutter.steps or max(auto_steps(scene, moving, triangles, shape_of_triangle, probes), light_steps(scene, triangles))
     u = np.linspace(0.0, 1.0, k)
     matrices = _matrices_at(scene, moving, u)
     for i in moving:  # the ends exactly as the scene gives them (a track's value and the validated shape agree)
@@ -201,6 +204,40 @@ def auto_steps(
         if size > 0 and bend > 0:
             need = max(need, int(np.ceil(np.sqrt(bend / (8 * CHORD_TOLERANCE * size)) - 1e-9)))
     return int(min(max(need + 1, 2), AUTO_MAX_STEPS))
+
+
+def light_steps(scene: Scene, triangles: np.ndarray | None = None) -> int:
+    """The fewest time steps K (2..AUTO_MAX_STEPS) for which the chords between them stay within CHORD_TOLERANCE of
+    each keyed point, spot and directional light's path (worker/light_keys.py `light_bend`: its position relative
+    to the frame's geometry's size, its axis and angles in radians, its intensity relative to its peak), by the
+    shapes' rule (`auto_steps`) from its states at PROBE_INTERVALS + 1 times: a light on a quarter circle of radius
+    r over a scene of size s needs about 1 + sqrt(0.31 r / (10⁻³ s)) steps, a linear track 2."""
+    keyed = keyed_lights(scene)
+    if not keyed:
+        return 2
+    bend = light_bend(light_states(scene, np.linspace(0.0, 1.0, PROBE_INTERVALS + 1), keyed), _geometry_size(scene, triangles), PROBE_INTERVALS)
+    need = float(bend.max())
+    k = int(np.ceil(np.sqrt(need / (8 * CHORD_TOLERANCE)) - 1e-9)) + 1 if need > 0 else 2
+    return int(min(max(k, 2), AUTO_MAX_STEPS))
+
+
+def _geometry_size(scene: Scene, triangles: np.ndarray | None) -> float:
+    """The diagonal of the frame's geometry's box: its ``triangles`` and its spheres (without the triangles: each
+    triangle shape's unit cube under its matrix, `_object_corners`' stand-in)."""
+    boxes = []
+    for i, shape in enumerate(scene.shapes):
+        if isinstance(shape, Sphere) or triangles is None:
+            corners = _object_corners(scene, i, None, None)
+            if corners is not None:
+                world = _affine(shape.matrix(), corners[0])
+                boxes += [world.min(0), world.max(0)]
+    if triangles is not None and len(triangles):
+        t = np.asarray(triangles).reshape(-1, 3)
+        boxes += [t.min(0).astype(np.float64), t.max(0).astype(np.float64)]
+    if not boxes:
+        return 1.0
+    points = np.array(boxes)
+    return float(np.linalg.norm(points.max(0) - points.min(0)))
 
 
 def _ends(scene: Scene, ends: Ends | Literal[False]) -> Ends:
