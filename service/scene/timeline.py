@@ -654,6 +654,44 @@ def scenes_at_times(scene: Scene, ts, limits: Limits = DEFAULT_LIMITS, arrays: b
         yield _scene_with_values(scene, targets, [v[j] for v in values], float(t), limits, trusted[j])
 
 
+def _emits_light(scene: Scene, target: Target) -> bool:
+    """Whether ``target`` is an emitter's radiance that motion blur does not follow: a shape's ``emission``, or
+    any field of the environment light (its ``radiance`` or ``scale``)."""
+    from .lights import EnvironmentLight
+
+    if target.owner[0] == "shapes" and len(target.owner) == 2:
+        return target.field == "emission"
+    return target.owner[0] == "lights" and isinstance(scene.lights[target.owner[1]], EnvironmentLight)
+
+
+def emission_problem(scene: Scene, targets: list[Target], frames: list[int]) -> str | None:
+    """Why an emission cannot be blurred, or None: a track on a shape's ``emission`` or on the environment light
+    whose value changes while some frame's shutter is open (between its probes at PROBE_INTERVALS + 1 even times
+    over the shutter, its ends included). The radiance of an emitting shape and of the sky is the frame's (the
+    point, spot and directional lights' states are blurred: worker/light_keys.py); rather than render a keyed
+    flash at the frame's value, the contract refuses it, naming the track and the first such frame."""
+    from .shutter_keys import PROBE_INTERVALS
+
+    animation, shutter = scene.animation, scene.camera.shutter
+    assert animation is not None and shutter is not None
+    u = np.linspace(0.0, 1.0, PROBE_INTERVALS + 1)
+    ks = np.asarray(frames, np.float64)
+    ts = (ks[:, None] + shutter.open) + u[None, :] * (shutter.close - shutter.open)
+    for i, (track, target) in enumerate(zip(animation.tracks, targets, strict=True)):
+        if not _emits_light(scene, target):
+            continue
+        values = track_array(track, ts.ravel()).reshape(len(ks), len(u), -1)
+        changes = np.any(values != values[:, :1], axis=(1, 2))
+        if changes.any():
+            frame = int(ks[np.argmax(changes)])
+            return (
+                f"animation.tracks[{i}]: {track.target} changes while the shutter is open at frame {frame} (an emitting "
+                "shape's and the environment's radiance are not motion blurred: key the change outside the shutter, or "
+                "close camera.shutter)"
+            )
+    return None
+
+
 def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]:
     """What motion blur cannot render yet: only the path integrator draws it; the camera's keys over each frame's
     shutter, exactly those the worker renders between (`shutter_keys.camera_keys`), must be valid cameras whose
@@ -662,7 +700,9 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     tessellated shapes), emitting ones too (next-event estimation samples them at the sample's time:
     worker/light_motion.py); each end's objects valid (an emitting ellipsoid is refused there by the sphere's
     own model, naming the track and the frame). The photon, bdpt and volume integrators start light paths at a
-    light point without a time: an open shutter with them is refused by camera.shutter."""
+    light point without a time: an open shutter with them is refused by camera.shutter. An emitting shape's or
+    the environment's radiance that changes while the shutter is open is refused by its track
+    (`emission_problem`); the point, spot and directional lights' are blurred, the materials are the frame's."""
     from .shutter_keys import camera_keys, frames_to_check  # it reads the tracks through this module
 
     if not shutter_open(scene):
@@ -678,6 +718,9 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     if errors:
         raise SceneError(errors)  # (as scene_at_time would)
     frames = animation.frames()
+    unblurred = emission_problem(scene, targets, frames)
+    if unblurred:
+        return [unblurred]
     # every track once at all the shutters' ends (`scenes_at_times`), each end's objects validated
     ends = np.array([[f + shutter.open, f + shutter.close] for f in frames], np.float64).ravel()
     scenes = scenes_at_times(scene, ends, limits, arrays=True)
