@@ -23,6 +23,11 @@ from worker.scene_compile import compile_scene
 BOX = {"type": "box", "min": [-0.15, -0.15, 0.0], "max": [0.15, 0.15, 0.3], "material": {"type": "diffuse", "reflectance": 0.5}}
 
 
+def ramp(target: str, a, b) -> dict:
+    """A linear track on ``target`` from ``a`` at frame FRAME's shutter open to ``b`` at its close."""
+    return {"target": target, "keys": [{"frame": FRAME - 0.5, "value": a}, {"frame": FRAME + 0.5, "value": b}]}
+
+
 def keyed_lights(kind: str, spp: int, shutter=(-0.5, 0.5), tile: int = 32, steps: int | None = 9) -> dict:
     """A still box on a floor, lit by lights whose tracks change within frame FRAME's shutter (linear keys on its
     steps, so K = 9 follows them exactly): ``kind`` "point" (a steady point light, and one that flashes orange
@@ -40,16 +45,11 @@ def keyed_lights(kind: str, spp: int, shutter=(-0.5, 0.5), tile: int = 32, steps
         tracks = [{"target": "lights[1].intensity", "keys": [{"frame": f, "value": v} for f, v in flash]}]
     elif kind == "spot":
         d["lights"] = [{"type": "spot", "position": [0.4, -0.3, 1.0], "target": [0.1, 0.0, 0.0], "intensity": 1.0}]
-        tracks = [
-            {"target": "lights[0].cutoff_angle", "keys": [{"frame": 1.5, "value": 15.0}, {"frame": 2.5, "value": 60.0}]},
-            {"target": "lights[0].intensity", "keys": [{"frame": 1.5, "value": [1.5, 1.5, 1.5]}, {"frame": 2.5, "value": [0.45, 0.3, 0.3]}]},
-        ]
+        tracks = [ramp("lights[0].cutoff_angle", 15.0, 60.0), ramp("lights[0].intensity", [1.5, 1.5, 1.5], [0.45, 0.3, 0.3])]
     else:
         d["lights"] = [{"type": "directional", "direction": [0.6, 0.2, -1.0], "irradiance": 1.0}]
-        tracks = [
-            {"target": "lights[0].direction", "keys": [{"frame": 1.5, "value": [0.6, 0.2, -1.0]}, {"frame": 2.5, "value": [-0.6, 0.2, -1.0]}]},
-            {"target": "lights[0].irradiance", "keys": [{"frame": 1.5, "value": [0.4, 0.4, 0.4]}, {"frame": 2.5, "value": [1.6, 1.2, 1.0]}]},
-        ]
+        tracks = [ramp("lights[0].direction", [0.6, 0.2, -1.0], [-0.6, 0.2, -1.0])]
+        tracks.append(ramp("lights[0].irradiance", [0.4] * 3, [1.6, 1.2, 1.0]))
     d["animation"]["tracks"] = tracks
     return d
 
@@ -64,6 +64,8 @@ def test_a_keyed_light_state_is_blurred_as_the_average_of_stills(kind):
     blur = render_at(keyed_lights(kind, 64))
     sharp = render_at(keyed_lights(kind, 64, shutter=(0.0, 0.0)))  # the frame's state
     err, err_sharp = block_error(blur, stills, 8), block_error(sharp, stills, 8)
+    # measured: point 0.0005 against the frame's state's 0.032, spot 0.0001 against 0.0042, directional 0.0006
+    # against 0.010 (docs/animation.md, keyed point, spot and directional lights)
     assert err < 0.2 * err_sharp, (err, err_sharp)
     assert abs(blur[..., :3].mean() / stills[..., :3].mean() - 1) < 0.03, (blur[..., :3].mean(), stills[..., :3].mean())
 
@@ -99,5 +101,5 @@ def test_a_light_on_a_curved_track_gets_its_own_steps():
     stills = average_of_stills(on_a_quarter_circle(16, shutter=(0.0, 0.0)))
     blur = render_at(on_a_quarter_circle(64))
     chord = render_at(on_a_quarter_circle(64, steps=2))  # the one chord of K = 2 cuts the arc
-    err, err_chord = block_error(blur, stills, 8), block_error(chord, stills, 8)
+    err, err_chord = block_error(blur, stills, 8), block_error(chord, stills, 8)  # measured: 0.0003, 0.0075
     assert err < 0.2 * err_chord, (err, err_chord)

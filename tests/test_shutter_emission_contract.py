@@ -52,7 +52,8 @@ def test_the_same_emission_keyed_outside_the_shutters_is_accepted():
 def test_an_environment_keyed_over_the_shutter_is_refused():
     d = over_a_floor(DISK, 4, size=16)
     d["lights"] = [{"type": "environment", "radiance": [0.2, 0.2, 0.2]}]
-    d["animation"]["tracks"].append({"target": "lights[0].radiance", "keys": [{"frame": 1, "value": [0.1, 0.1, 0.1]}, {"frame": 3, "value": [0.5, 0.4, 0.3]}]})
+    keys = [{"frame": 1, "value": [0.1, 0.1, 0.1]}, {"frame": 3, "value": [0.5, 0.4, 0.3]}]
+    d["animation"]["tracks"].append({"target": "lights[0].radiance", "keys": keys})
     with pytest.raises(SceneError, match=r"animation.tracks\[1\]: lights\[0\].radiance changes while the shutter is open at frame 1"):
         validate_scene(d)
     d["animation"]["tracks"][1] = {"target": "lights[0].scale", "keys": [{"frame": 2.2, "value": 1.0}, {"frame": 2.3, "value": 0.5}]}

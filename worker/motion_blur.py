@@ -215,7 +215,8 @@ def light_steps(scene: Scene, triangles: np.ndarray | None = None) -> int:
     keyed = keyed_lights(scene)
     if not keyed:
         return 2
-    bend = light_bend(light_states(scene, np.linspace(0.0, 1.0, PROBE_INTERVALS + 1), keyed), _geometry_size(scene, triangles), PROBE_INTERVALS)
+    probes = light_states(scene, np.linspace(0.0, 1.0, PROBE_INTERVALS + 1), keyed)
+    bend = light_bend(probes, _geometry_size(scene, triangles), PROBE_INTERVALS)
     need = float(bend.max())
     k = int(np.ceil(np.sqrt(need / (8 * CHORD_TOLERANCE)) - 1e-9)) + 1 if need > 0 else 2
     return int(min(max(k, 2), AUTO_MAX_STEPS))

@@ -14,7 +14,7 @@ eye).
 K is ``camera.shutter.steps`` or, unset, the fewest keys whose chords stay within
 CHORD_TOLERANCE radians of the camera's path (`camera_steps`), from its inputs at
 PROBE_INTERVALS + 1 even times over the shutter. The constants are shared with the
-moving shapes' steps (worker/motion_blur.py: auto_steps).
+moving shapes' and the keyed lights' steps (worker/motion_blur.py: auto_steps, light_steps).
 
 This module stands on the scene package only (the service never imports the worker).
 """

@@ -35,7 +35,7 @@ import functools
 import hashlib
 import numbers
 import re
-from collections.abc import Container, Iterator
+from collections.abc import Container, Iterator, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -664,7 +664,7 @@ def _emits_light(scene: Scene, target: Target) -> bool:
     return target.owner[0] == "lights" and isinstance(scene.lights[target.owner[1]], EnvironmentLight)
 
 
-def emission_problem(scene: Scene, targets: list[Target], frames: list[int]) -> str | None:
+def emission_problem(scene: Scene, targets: list[Target], frames: Sequence[int]) -> str | None:
     """Why an emission cannot be blurred, or None: a track on a shape's ``emission`` or on the environment light
     whose value changes while some frame's shutter is open (between its probes at PROBE_INTERVALS + 1 even times
     over the shutter, its ends included). The radiance of an emitting shape and of the sky is the frame's (the
