@@ -1,8 +1,9 @@
-"""What the open shutter does to keyed radiance and materials (service/scene/timeline.py: emission_problem,
-docs/animation.md): an emitting shape's ``emission`` or the environment's radiance that changes while a frame's
-shutter is open is refused, naming the track and the frame (it would render at the frame's value: a flash within
-the shutter missed); the same tracks keyed outside the shutters are accepted; a material keyed over the shutter
-is the frame's (accepted, rendered with its value at frame k, bit for bit)."""
+"""What the open shutter does to keyed radiance and materials (service/scene/timeline.py: shutter_mean_radiance,
+emission_problem; docs/animation.md): an emitting shape's ``emission`` or the environment's radiance keyed over a
+frame's shutter is rendered as its mean there (the image is linear in it): a still lamp that flashes within the
+shutter converges to the average of stills, and one dark at the frame itself emits; an emitting shape that moves
+while its emission changes is refused, naming the track and the frame; a material keyed over the shutter is the
+frame's (accepted, rendered with its value at frame k, bit for bit)."""
 
 from __future__ import annotations
 
@@ -10,55 +11,64 @@ import numpy as np
 import pytest
 
 from service.scene import SceneError, validate_scene
-from service.scene.timeline import scene_at
-from tests.motion_stills import FRAME
-from tests.test_motion_emitters import DISK, over_a_floor
+from service.scene.timeline import scene_at, shutter_mean_radiance
+from tests.motion_stills import FRAME, block_error
+from tests.test_motion_emitters import DISK, average_of_stills, over_a_floor, render_at
 from worker.render import render_frame
+from worker.scene_compile import compile_scene
 
 
-def lamp(emission_keys: list, shutter=(-0.5, 0.5), interpolation: str = "linear") -> dict:
-    """`over_a_floor`'s sliding disk lamp, its emission keyed by ``emission_keys`` [(frame, rgb)]."""
-    d = over_a_floor(DISK, 4, shutter, size=16)
+def lamp(emission_keys: list, spp: int = 4, shutter=(-0.5, 0.5), moving: bool = True, size: int = 16) -> dict:
+    """`over_a_floor`'s disk lamp (sliding, or held at its frame-2 place), its emission keyed by ``emission_keys``
+    [(frame, rgb)], linear."""
+    d = over_a_floor(DISK, spp, shutter, size=size)
+    if not moving:
+        d["animation"]["tracks"] = []
+        d["shapes"][0] = {**DISK, "transform": [{"translate": [0, 0, 0.7]}]}
     keys = [{"frame": f, "value": v} for f, v in emission_keys]
-    d["animation"]["tracks"].append({"target": "shapes[0].emission", "interpolation": interpolation, "keys": keys})
+    d["animation"]["tracks"].append({"target": "shapes[0].emission", "keys": keys})
     return d
 
 
-FLASH = [(1.8, [5, 5, 5]), (2.1, [20, 12, 5]), (2.4, [5, 5, 5])]
+# dark at the frame and at the shutter's ends, an orange flash between the open and the frame
+FLASH = [(1.5, [0, 0, 0]), (1.75, [20, 9, 3]), (2.0, [0, 0, 0])]
 
 
-def test_an_emission_that_changes_while_the_shutter_is_open_is_refused():
+def test_a_still_lamp_that_flashes_within_the_shutter_is_its_mean():
+    scene = scene_at(validate_scene(lamp(FLASH, moving=False)), FRAME)
+    assert scene.shapes[0].emission == (0.0, 0.0, 0.0)  # the frame's value: dark
+    # the triangle's area over the unit shutter: a quarter of its peak (the trapezoid rule is exact on its kinks)
+    np.testing.assert_allclose(compile_scene(scene).emissions[0, :3], [5.0, 2.25, 0.75], rtol=1e-6)
+    stills = average_of_stills(lamp(FLASH, 16, shutter=(0.0, 0.0), moving=False, size=32))
+    blur = render_at(lamp(FLASH, 64, moving=False, size=32))
+    assert abs(blur[..., :3].mean() / stills[..., :3].mean() - 1) < 0.03, (blur[..., :3].mean(), stills[..., :3].mean())
+    assert block_error(blur, stills, 8) < 0.05 * stills[..., :3].mean()
+
+
+def test_a_moving_lamp_whose_emission_changes_within_the_shutter_is_refused():
     with pytest.raises(SceneError) as e:
         validate_scene(lamp(FLASH))
-    want = "animation.tracks[1]: shapes[0].emission changes while the shutter is open at frame 2"
+    want = "animation.tracks[1]: shapes[0].emission changes while the shutter is open at frame 2, while the shape moves"
     assert any(m.startswith(want) for m in e.value.messages), e.value.messages
-    # a flash over frame 3's shutter only: refused at frame 3
-    late = [(f + 1, v) for f, v in FLASH]
-    with pytest.raises(SceneError, match=r"shapes\[0\].emission changes while the shutter is open at frame 3"):
-        validate_scene(lamp(late))
-
-
-def test_the_same_emission_keyed_outside_the_shutters_is_accepted():
     validate_scene(lamp(FLASH, shutter=(0.0, 0.0)))  # a closed shutter takes the frame's value, as a still
-    # a step at frame 2.5 falls between frame 2's shutter [1.75, 2.25] and frame 3's [2.75, 3.25]
-    switch = [(1, [5, 5, 5]), (2.5, [9, 3, 1])]
-    scene = validate_scene(lamp(switch, shutter=(-0.25, 0.25), interpolation="step"))
-    assert scene_at(scene, 3).shapes[0].emission == (9.0, 3.0, 1.0)
-    # the same step inside frame 3's shutter is refused
-    with pytest.raises(SceneError, match=r"at frame 3 \(an emitting shape's"):
-        validate_scene(lamp([(1, [5, 5, 5]), (2.9, [9, 3, 1])], shutter=(-0.25, 0.25), interpolation="step"))
+    validate_scene(lamp(FLASH, moving=False))  # a still lamp: its mean
+    # the same flash over frame 3's shutter only (frame 2's holds it dark): refused at frame 3
+    with pytest.raises(SceneError, match=r"shapes\[0\].emission changes while the shutter is open at frame 3"):
+        validate_scene(lamp([(f + 1, v) for f, v in FLASH]))
 
 
-def test_an_environment_keyed_over_the_shutter_is_refused():
+def test_an_environment_keyed_over_the_shutter_is_its_mean():
     d = over_a_floor(DISK, 4, size=16)
     d["lights"] = [{"type": "environment", "radiance": [0.2, 0.2, 0.2]}]
-    keys = [{"frame": 1, "value": [0.1, 0.1, 0.1]}, {"frame": 3, "value": [0.5, 0.4, 0.3]}]
+    keys = [{"frame": 1.5, "value": [0.1, 0.1, 0.1]}, {"frame": 2.5, "value": [0.5, 0.4, 0.3]}]
     d["animation"]["tracks"].append({"target": "lights[0].radiance", "keys": keys})
-    with pytest.raises(SceneError, match=r"animation.tracks\[1\]: lights\[0\].radiance changes while the shutter is open at frame 1"):
-        validate_scene(d)
-    d["animation"]["tracks"][1] = {"target": "lights[0].scale", "keys": [{"frame": 2.2, "value": 1.0}, {"frame": 2.3, "value": 0.5}]}
-    with pytest.raises(SceneError, match=r"lights\[0\].scale changes while the shutter is open at frame 2"):
-        validate_scene(d)
+    d["animation"]["tracks"].append({"target": "lights[0].scale", "keys": [{"frame": 2.0, "value": 1.0}, {"frame": 2.5, "value": 0.5}]})
+    scene = scene_at(validate_scene(d), FRAME)
+    np.testing.assert_allclose([*scene.lights[0].radiance, scene.lights[0].scale], [0.3, 0.25, 0.2, 1.0])  # the frame's
+    mean = shutter_mean_radiance(scene).lights[0]  # linear radiance: the frame's; the scale 1, then 1 → 0.5: 0.875
+    np.testing.assert_allclose([*mean.radiance, mean.scale], [0.3, 0.25, 0.2, 0.875], rtol=1e-12)
+    closed = {**d, "camera": {**d["camera"], "shutter": {"open": 0.0, "close": 0.0}}}
+    assert shutter_mean_radiance(scene_at(validate_scene(closed), FRAME)).lights[0].scale == 1.0
 
 
 def test_a_material_keyed_over_the_shutter_is_the_frames():

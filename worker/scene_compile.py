@@ -43,6 +43,7 @@ from service.scene.materials import (
 )
 from service.scene.shapes import Box, Disk, Mesh, Quad, Rectangle, Sphere, Terrain
 from service.scene.terrainfile import load_points
+from service.scene.timeline import shutter_mean_radiance
 from service.scene.transforms import transform_normals, transform_points
 
 from .alpha_masks import alpha_mask_buffer
@@ -594,6 +595,7 @@ def compile_scene(
     space, before the shading data (normals, lights, lane tables) are made: a caller can build
     the BVH on another thread meanwhile (worker/render.py does)."""
     assets = assets or AssetSource()
+    scene = shutter_mean_radiance(scene)  # keyed emitters' radiance over an open shutter: its mean there
     if max_texture_texels is None:
         from service.settings import get_settings
 

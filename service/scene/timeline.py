@@ -655,8 +655,8 @@ def scenes_at_times(scene: Scene, ts, limits: Limits = DEFAULT_LIMITS, arrays: b
 
 
 def _emits_light(scene: Scene, target: Target) -> bool:
-    """Whether ``target`` is an emitter's radiance that motion blur does not follow: a shape's ``emission``, or
-    any field of the environment light (its ``radiance`` or ``scale``)."""
+    """Whether ``target`` is an emitter's radiance that the open shutter takes as its mean: a shape's ``emission``,
+    or any number or colour field of the environment light (its ``radiance`` or ``scale``)."""
     from .lights import EnvironmentLight
 
     if target.owner[0] == "shapes" and len(target.owner) == 2:
@@ -664,30 +664,86 @@ def _emits_light(scene: Scene, target: Target) -> bool:
     return target.owner[0] == "lights" and isinstance(scene.lights[target.owner[1]], EnvironmentLight)
 
 
+# the intervals of the trapezoid rule that takes a radiance track's mean over a shutter (`shutter_mean_radiance`)
+EMISSION_INTERVALS = 128
+
+
+def _radiance_means(track: Track, frames: np.ndarray, shutter) -> np.ndarray:
+    """(len(frames), its length) float64: the track's mean over each frame's shutter, by the trapezoid rule over
+    EMISSION_INTERVALS + 1 even times (exact for a linear track; a spike narrower than 1/128 of the shutter is
+    weighed by its samples)."""
+    u = np.linspace(0.0, 1.0, EMISSION_INTERVALS + 1)
+    ts = (frames[:, None] + shutter.open) + u[None, :] * (shutter.close - shutter.open)
+    values = track_array(track, ts.ravel()).reshape(len(frames), len(u), -1)
+    return (values[:, 1:] + values[:, :-1]).sum(axis=1) / (2 * EMISSION_INTERVALS)
+
+
+def shutter_mean_radiance(scene: Scene) -> Scene:
+    """The frame's scene (`scene_at` with the shutter open keeps its tracks) with each keyed emitter's radiance (a
+    shape's ``emission``, the environment's ``radiance`` and ``scale``) set to its mean over the frame's shutter:
+    the image is linear in an emitter's radiance, so that is its blur where the light it sheds reaches the film the
+    same way all through the shutter (nothing it lights, nor what sees it, moves); a flash within the shutter is
+    its mean, a shape dark at the frame but lit within the shutter emits. The scene itself where the shutter is
+    closed or no such track changes over it (the same object: its bits)."""
+    animation, shutter = scene.animation, scene.camera.shutter
+    if not shutter_open(scene) or animation is None or not animation.tracks:
+        return scene
+    assert shutter is not None
+    targets, _ = targets_of(scene)
+    frame = np.array([float(animation.start)])
+    updates: dict[tuple, dict[str, Any]] = {}
+    for track, target in zip(animation.tracks, targets, strict=True):
+        if not _emits_light(scene, target):
+            continue
+        mean = _radiance_means(track, frame, shutter)[0]
+        if np.array_equal(mean, track_array(track, frame)[0]):
+            continue
+        vector = track.keys[0].kind() == "vector"
+        updates.setdefault(target.owner, {})[target.field] = tuple(float(c) for c in mean) if vector else float(mean[0])
+    if not updates:
+        return scene
+    shapes, lights = list(scene.shapes), list(scene.lights)
+    for owner, fields in updates.items():
+        items = shapes if owner[0] == "shapes" else lights
+        items[owner[1]] = items[owner[1]].model_copy(update=fields)
+    return scene.model_copy(update={"shapes": shapes, "lights": lights})
+
+
 def emission_problem(scene: Scene, targets: list[Target], frames: Sequence[int]) -> str | None:
-    """Why an emission cannot be blurred, or None: a track on a shape's ``emission`` or on the environment light
-    whose value changes while some frame's shutter is open (between its probes at PROBE_INTERVALS + 1 even times
-    over the shutter, its ends included). The radiance of an emitting shape and of the sky is the frame's (the
-    point, spot and directional lights' states are blurred: worker/light_keys.py); rather than render a keyed
-    flash at the frame's value, the contract refuses it, naming the track and the first such frame."""
+    """Why an emission cannot be blurred under some frame's open shutter, or None. A keyed emitter's radiance is
+    rendered as its mean over the shutter (`shutter_mean_radiance`): an emitting shape that also moves while its
+    ``emission`` changes (its transform's track changes over the same shutter) would streak with its mean radiance
+    all along instead of brightening or fading along its path; it is refused, naming the emission's track and the
+    first such frame. The changes are probed at PROBE_INTERVALS + 1 even times over every frame's shutter at once."""
     from .shutter_keys import PROBE_INTERVALS
 
     animation, shutter = scene.animation, scene.camera.shutter
     assert animation is not None and shutter is not None
     u = np.linspace(0.0, 1.0, PROBE_INTERVALS + 1)
     ks = np.asarray(frames, np.float64)
-    ts = (ks[:, None] + shutter.open) + u[None, :] * (shutter.close - shutter.open)
+    ts = ((ks[:, None] + shutter.open) + u[None, :] * (shutter.close - shutter.open)).ravel()
+    transforms = {
+        tg.owner[1]: track
+        for track, tg in zip(animation.tracks, targets, strict=True)
+        if tg.kind == "transform" and tg.field == "transform"
+    }
+
+    def changes(values: np.ndarray) -> np.ndarray:  # (frames,) whether the values at the probes differ
+        v = values.reshape(len(ks), len(u), -1)
+        return np.any(v != v[:, :1], axis=(1, 2))
+
     for i, (track, target) in enumerate(zip(animation.tracks, targets, strict=True)):
-        if not _emits_light(scene, target):
+        if target.owner[0] != "shapes" or target.field != "emission" or target.owner[1] not in transforms:
             continue
-        values = track_array(track, ts.ravel()).reshape(len(ks), len(u), -1)
-        changes = np.any(values != values[:, :1], axis=(1, 2))
-        if changes.any():
-            frame = int(ks[np.argmax(changes)])
+        both = changes(track_array(track, ts))
+        if both.any():
+            both &= changes(track_matrices(transforms[target.owner[1]], ts))
+        if both.any():
+            frame = int(ks[np.argmax(both)])
             return (
-                f"animation.tracks[{i}]: {track.target} changes while the shutter is open at frame {frame} (an emitting "
-                "shape's and the environment's radiance are not motion blurred: key the change outside the shutter, or "
-                "close camera.shutter)"
+                f"animation.tracks[{i}]: {track.target} changes while the shutter is open at frame {frame}, while the "
+                f"shape moves (an emitting shape's radiance is blurred as its mean over the shutter, which a moving "
+                "shape would streak with all along its path: key the change outside the shutter, or close camera.shutter)"
             )
     return None
 
@@ -701,8 +757,9 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     worker/light_motion.py); each end's objects valid (an emitting ellipsoid is refused there by the sphere's
     own model, naming the track and the frame). The photon, bdpt and volume integrators start light paths at a
     light point without a time: an open shutter with them is refused by camera.shutter. An emitting shape's or
-    the environment's radiance that changes while the shutter is open is refused by its track
-    (`emission_problem`); the point, spot and directional lights' are blurred, the materials are the frame's."""
+    the environment's keyed radiance is blurred as its mean over the shutter (`shutter_mean_radiance`), refused by
+    its track where the shape also moves over the shutter (`emission_problem`); the point, spot and directional
+    lights' states are blurred (worker/light_keys.py); the materials are the frame's."""
     from .shutter_keys import camera_keys, frames_to_check  # it reads the tracks through this module
 
     if not shutter_open(scene):
