@@ -467,9 +467,13 @@ def fetch(
     """Download a finished job's EXR; a sequence's frames, each run of # in -o being the zero-padded frame number."""
     from .cli_frames import fetch_frames
     from .frame_ranges import has_pattern
+    from .output_files import check_writable
 
     with _client(_settings(ctx)) as client:
         if frame is None and not has_pattern(str(output)) and int(client.job(job, tiles=False).get("frames") or 1) == 1:
+            check_writable("-o", output)
+            if preview:
+                check_writable("--preview", preview)
             size = client.fetch_image(job, output)  # a still, as ever
             if preview:
                 client.fetch_preview(job, preview)

@@ -13,6 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .frame_ranges import FrameRangeError, apply_range, frame_name, frame_numbers, has_pattern, parse_range
+from .output_files import check_writable
 
 
 def with_frames(data: dict, frames: str | None) -> dict:
@@ -40,14 +41,18 @@ def fetch_frames(client, job_id: str, output: Path, frame: int | None, preview: 
         )
     if preview is not None and len(numbers) > 1 and not has_pattern(str(preview)):
         raise FrameRangeError("--preview: name one file per frame with # (e.g. out/shot.####.png)")
+    targets = [Path(frame_name(str(output), k)) if has_pattern(str(output)) else output for k in numbers]
+    pngs = [None if preview is None else Path(frame_name(str(preview), k)) if has_pattern(str(preview)) else preview for k in numbers]
+    # every file checked before the first download: a name too long (a long run of #), a folder that is a file
+    # (/dev/null/####.exr) is one plain message naming the option, not a traceback after some frames were written
+    for target, png in zip(targets, pngs, strict=True):
+        check_writable("-o", target)
+        if png is not None:
+            check_writable("--preview", png)
     written = []
-    for k in numbers:
-        target = Path(frame_name(str(output), k)) if has_pattern(str(output)) else output
-        target.parent.mkdir(parents=True, exist_ok=True)
+    for k, target, png in zip(numbers, targets, pngs, strict=True):
         written.append((target, client.fetch_frame(job_id, k, target)))
-        if preview is not None:
-            png = Path(frame_name(str(preview), k)) if has_pattern(str(preview)) else preview
-            png.parent.mkdir(parents=True, exist_ok=True)
+        if png is not None:
             client.fetch_frame_preview(job_id, k, png)
     return written
 

@@ -252,6 +252,19 @@ def test_cli_submit_frames_wait_retry_frame_and_fetch_one_frame(shared_farm, tmp
         fetch_frames(shared_farm.client, jid, tmp_path / "x.exr", 3, None)
     with pytest.raises(FrameRangeError, match="-o: .* sequence of 2 frames; name them with #"):
         fetch_frames(shared_farm.client, jid, tmp_path / "all.exr", None, None)
+    # Outputs that cannot be written are named before any frame is downloaded (they were tracebacks, exit 1,
+    # after the frames before them were written): a folder that is a file, a run of # too long for a file name.
+    from service.output_files import OutputPathError
+
+    blocker = tmp_path / "file"
+    blocker.write_text("a file, not a folder")
+    with pytest.raises(OutputPathError, match=r"--preview .*file/0002\.png: cannot be written"):
+        fetch_frames(shared_farm.client, jid, tmp_path / "ok.####.exr", None, blocker / "####.png")
+    assert not list(tmp_path.glob("ok.*.exr")), "nothing is written when one output cannot be"
+    with pytest.raises(OutputPathError, match="-o .*: cannot be written"):
+        fetch_frames(shared_farm.client, jid, tmp_path / ("#" * 300 + ".exr"), None, None)
+    refused = clfarm("fetch", jid, "-o", blocker / "shot.####.exr", env=env)
+    assert refused.returncode == 2 and "-o " in refused.stderr and "cannot be written" in refused.stderr, refused.stderr
     kept = shared_farm.data / "jobs" / jid / "frames" / "4.png"
     assert shared_farm.client.http.get(f"/v1/jobs/{jid}/frames/4/preview.png").status_code == 200 and kept.is_file()
     # retry --frame renders frame 4 again (it was done: all its tiles); the job is done again, the same bits.
