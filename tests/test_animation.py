@@ -175,6 +175,33 @@ def _keys(*values, frames=None):
             {"target": "shapes[2].emission", "interpolation": "cubic", "keys": _keys([6] * 3, [0] * 3, [6] * 3, frames=[1, 2, 5])},
             "animation.tracks[5]: at frame 3, shapes[2].emission[0]: must be >= 0",  # the spline undershoots its keys
         ),
+        # quaternions that overflow or reach no rotation were refused by a message naming no field
+        (
+            {"target": "shapes[1].transform", "keys": _keys({"rotate": [1e200, 0, 0, 0]}, {"rotate": [0, 0, 0, 1]})},
+            "animation.tracks[5].keys[0].value.rotate.rotate: a rotation quaternion's squared length overflows",
+        ),
+        (
+            {
+                "target": "shapes[1].transform",
+                "interpolation": "hermite",
+                "keys": [
+                    {"frame": 1, "value": {"rotate": [0, 0, 0, 1]}, "in_tangent": {}, "out_tangent": {"rotate": [1e308, 0, 0, 0]}},
+                    {"frame": 3, "value": {"rotate": [0, 0, 0, 1]}, "in_tangent": {}, "out_tangent": {}},
+                ],
+            },
+            "animation.tracks[5].keys[0].out_tangent.rotate[0]: 1e+308 is beyond 1e+06 per frame",
+        ),
+        (  # w = 1 + (m0 - m1) / 4 = 0 at frame 2: no rotation there
+            {
+                "target": "shapes[1].transform",
+                "interpolation": "hermite",
+                "keys": [
+                    {"frame": 1, "value": {"rotate": [0, 0, 0, 1]}, "in_tangent": {}, "out_tangent": {"rotate": [0, 0, 0, -2]}},
+                    {"frame": 3, "value": {"rotate": [0, 0, 0, 1]}, "in_tangent": {"rotate": [0, 0, 0, 2]}, "out_tangent": {}},
+                ],
+            },
+            "animation.tracks[5]: a rotation quaternion must be non-zero (at one of the frames 1-5)",
+        ),
         (
             {"target": "camera.target", "keys": _keys([0, 1, 4], frames=[5])},
             "animation.tracks[0], animation.tracks[1], animation.tracks[5]: at frame 1, camera.target: must differ from eye",

@@ -77,8 +77,14 @@ def _finite(values: tuple[float, ...]) -> tuple[float, ...]:
 
 
 def _unit_quaternion(q: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
-    if not float(np.linalg.norm(q)) > 1e-6:
+    # the squared length as the interpolations compute it: one that overflows (components ~1e155 and up) would
+    # normalise to NaN and be refused later by a message naming no field
+    with np.errstate(over="ignore"):
+        squared = float(np.dot(q, q))
+    if not squared > 1e-12:
         raise ValueError("rotate: a rotation quaternion [x, y, z, w] must be non-zero (it is normalised)")
+    if not np.isfinite(squared):
+        raise ValueError("rotate: a rotation quaternion's squared length overflows (give it with components of about 1)")
     return q
 
 
@@ -116,14 +122,26 @@ class TransformKey(ContractModel):
 Vector = Annotated[list[float], Field(min_length=2, max_length=16), AfterValidator(_finite)]
 
 
+MAX_QUATERNION_RATE = 1e6  # a unit quaternion's components change by 2 at most: faster rates are no rotation
+
+
+def _quaternion_rate(rate: tuple[float, ...]) -> tuple[float, ...]:
+    # huge finite rates overflowed the hermite quaternion (to inf, then NaN) between keys: a message naming no field
+    for i, c in enumerate(rate):
+        if abs(c) > MAX_QUATERNION_RATE:
+            raise ValueError(f"[{i}]: {c:g} is beyond {MAX_QUATERNION_RATE:g} per frame (a quaternion's components lie in [-1, 1])")
+    return rate
+
+
 class TransformTangent(ContractModel):
     """A transform key's tangent under ``hermite``: the rate of change of each part, per frame (none: 0)."""
 
     translate: Annotated[Vec3, AfterValidator(_finite)] | None = Field(
         default=None, description="d translate / d frame (world units per frame)"
     )
-    rotate: Annotated[tuple[float, float, float, float], AfterValidator(_finite)] | None = Field(
-        default=None, description="d rotate / d frame: the rate of the quaternion's [x, y, z, w] components per frame"
+    rotate: Annotated[tuple[float, float, float, float], AfterValidator(_finite), AfterValidator(_quaternion_rate)] | None = Field(
+        default=None,
+        description=f"d rotate / d frame: the rate of the quaternion's [x, y, z, w] components per frame (at most {MAX_QUATERNION_RATE:g})",
     )
     scale: Annotated[Vec3, AfterValidator(_finite)] | None = Field(default=None, description="d scale / d frame, per axis")
 

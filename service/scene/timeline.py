@@ -485,7 +485,12 @@ def check_animation(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]:
     if errors:
         return errors
     frames = np.array(animation.frames(), dtype=np.float64)
-    values = [track_values(track, frames) for track in animation.tracks]
+    values = []
+    for i, track in enumerate(animation.tracks):
+        try:
+            values.append(track_values(track, frames))
+        except ValueError as e:  # a hermite rotation whose huge tangents overflow to no rotation at a frame
+            return [f"animation.tracks[{i}]: {e} (at one of the frames {animation.start}-{animation.end})"]
     from .shutter_keys import ends_clear  # (it reads the tracks through this module)
 
     # the frames whose camera surely passes its model (array math over all frames): not validated one by one
