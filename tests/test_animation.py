@@ -356,6 +356,36 @@ def test_an_inline_meshs_transform_and_emission_are_animated_and_checked_by_thei
         validate_scene(scene)
 
 
+def test_a_shapes_geometry_track_that_changes_while_the_shutter_is_open_is_refused_by_its_track():
+    """Only a shape's transform is motion blurred: a sphere's ``center`` track under an open shutter was
+    accepted and rendered at frame k's centre (the same pixels as with the shutter closed), a sharp frame
+    where a blurred one was asked for."""
+
+    def scene(track: dict, shutter: bool = True) -> dict:
+        d = tiny_scene(width=16, height=16, spp=1)
+        d["animation"] = {"start": 1, "end": 5, "tracks": [{"target": "camera.fov", "keys": _keys(40)}, track]}
+        if shutter:
+            d["camera"]["shutter"] = {"open": -0.25, "close": 0.25}
+        return d
+
+    center = {"target": "shapes[0].center", "keys": _keys([0, 0.6, 0], [1, 0.6, 0], frames=[1, 5])}
+    with pytest.raises(SceneError) as e:
+        validate_scene(scene(center))
+    assert e.value.messages == [
+        "animation.tracks[1]: shapes[0].center changes while the shutter is open (at frame 1); "
+        "only a shape's transform is motion blurred: animate shapes[0].transform instead (e.g. a translate)"
+    ]
+    # a step radius that jumps at frame 3 (inside frame 3's shutter) is refused there; one that jumps at 3.5,
+    # between two frames' shutters, changes during none of them
+    radius = {"target": "shapes[0].radius", "interpolation": "step", "keys": _keys(0.6, 0.3, frames=[1, 3])}
+    with pytest.raises(SceneError, match=r"tracks\[1\]: shapes\[0\].radius changes while the shutter is open \(at frame 3\)"):
+        validate_scene(scene(radius))
+    validate_scene(scene({**radius, "keys": _keys(0.6, 0.3, frames=[1, 3.5])}))
+    validate_scene(scene(center, shutter=False))  # a closed shutter: frame k's centre is the whole frame
+    validate_scene(scene({"target": "shapes[2].emission", "keys": _keys([6] * 3, [1] * 3, frames=[1, 5])}))  # (as a light)
+    validate_scene(scene({"target": "shapes[0].center", "keys": _keys([0, 0.6, 0], [0, 0.6, 0])}))  # keys alike: still
+
+
 def test_bad_shutter_steps_are_a_422_over_http(api_farm):  # noqa: F811
     """camera.shutter.steps (tests/test_motion_steps.py) outside 2..64 is refused by the API, naming the field."""
     import httpx

@@ -680,6 +680,9 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     if errors:
         raise SceneError(errors)  # (as scene_at_time would)
     frames = animation.frames()
+    changing = _shape_fields_in_shutter(scene, targets, frames)
+    if changing:
+        return [changing]
     # every track once at all the shutters' ends (`scenes_at_times`), each end's objects validated
     ends = np.array([[f + shutter.open, f + shutter.close] for f in frames], np.float64).ravel()
     scenes = scenes_at_times(scene, ends, limits, arrays=True)
@@ -697,6 +700,37 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
             if what:
                 return [f"shapes[{i}].transform: at frame {frame} {what}"]
     return []
+
+
+# a shape's fields that an open shutter may see change without moving it (an emitter's colour is frame k's, as a light's)
+_UNBLURRED_SHAPE_FIELDS = frozenset({"transform", "emission"})
+_SHUTTER_PROBES = 9  # times per frame's shutter at which a track on a shape's geometry must hold still
+
+
+def _shape_fields_in_shutter(scene: Scene, targets: list[Target], frames: range) -> str | None:
+    """The message of the first track on a shape's geometry other than its transform (a sphere's ``center`` or
+    ``radius``, a box's ``min``...) whose value changes during a frame's open shutter, or None. Only a shape's
+    transform is motion blurred (worker/motion_blur.py reads the shapes' matrices): such a track was rendered at
+    frame k's value, a sharp frame where a blurred one was asked for."""
+    animation, shutter = scene.animation, scene.camera.shutter
+    assert animation is not None and shutter is not None
+    u = np.linspace(0.0, 1.0, _SHUTTER_PROBES)
+    ts = (np.asarray(frames, np.float64)[:, None] + shutter.open + u[None, :] * (shutter.close - shutter.open)).ravel()
+    for j, (track, target) in enumerate(zip(animation.tracks, targets, strict=True)):
+        if len(target.owner) != 2 or target.owner[0] != "shapes" or target.field in _UNBLURRED_SHAPE_FIELDS:
+            continue
+        alike = track.interpolation != "hermite" and all(k.value == track.keys[0].value for k in track.keys[1:])
+        if alike or track.keys[0].kind() == "transform":
+            continue  # (keys all alike: the same value at every time)
+        rows = track_array(track, ts).reshape(len(frames), _SHUTTER_PROBES, -1)
+        moved = np.nonzero(~np.all(rows == rows[:, :1], axis=(1, 2)))[0]
+        if len(moved):
+            name = f"{_owner_name(target.owner)}"
+            return (
+                f"animation.tracks[{j}]: {name}.{target.field} changes while the shutter is open (at frame {frames[int(moved[0])]}); "
+                f"only a shape's transform is motion blurred: animate {name}.transform instead (e.g. a translate)"
+            )
+    return None
 
 
 def motion_problem(s0, s1) -> str | None:
