@@ -323,3 +323,33 @@ def test_a_moving_light_gets_an_exact_position_track_and_a_turning_one_a_resampl
     t = 16 / FPS  # frame 17
     q = _spec_value("LINEAR", "rotation", TIMES, np.asarray(ROTATIONS, np.float32), t)
     np.testing.assert_allclose(scene_at(scene, 17).lights[1].direction, tt.quaternion_matrix(_q(q))[:3, :3] @ [0, 0, -1], atol=1e-6)
+
+
+def test_key_times_closer_than_the_frame_numbers_are_refused_by_their_sampler_or_resampled(tmp_path):
+    """Times 1e-30 s apart are the same frame number (1 + t·fps): they became equal keys, which the scene's check
+    refused naming a track of the imported scene (animation.tracks[0].keys[1].frame), not the file's sampler."""
+
+    def doc(translation_times, rotation_times) -> dict:
+        b = quad_builder()
+        tr_in, rot_in = b.accessor([[t] for t in translation_times], "SCALAR"), b.accessor([[t] for t in rotation_times], "SCALAR")
+        tr, rot = b.accessor(TRANSLATIONS, "VEC3"), b.accessor(ROTATIONS, "VEC4")
+        b.node(mesh=0)
+        d = b.doc([0])
+        d["animations"] = [
+            {
+                "channels": [
+                    {"sampler": 0, "target": {"node": 0, "path": "translation"}},
+                    {"sampler": 1, "target": {"node": 0, "path": "rotation"}},
+                ],
+                "samplers": [{"input": tr_in, "output": tr}, {"input": rot_in, "output": rot}],
+            }
+        ]
+        return d
+
+    with pytest.raises(ImportRefused, match=r"samplers\[0\].input: key times 0 s and 1e-30 s are the same frame time at 24 fps"):
+        _import(doc([0.0, 1e-30, 1.25], TIMES), tmp_path)
+    # each channel's times are apart, their union is not: resampled at every frame (exact there), a valid scene
+    res = _import(doc(TIMES, [1e-30, 0.5, 1.25]), tmp_path)
+    scene = validate_scene(res.scene)
+    (track,) = scene.animation.tracks
+    assert [k.frame for k in track.keys] == list(range(1, 32)) and any("resampled" in w for w in res.warnings)

@@ -210,6 +210,12 @@ class AnimationImport:
             times = self.decode(inp)[:, 0]
             if not np.all(np.isfinite(times)) or times.min() < 0.0 or np.any(np.diff(times) <= 0.0):
                 raise ImportRefused(f"{where}.input: key times must be finite, >= 0 and strictly increasing")
+            # times closer than the frame numbers (`frame`) tell apart become equal keys, which the scene's check would
+            # refuse naming a track of the imported scene (animation.tracks[0].keys[1]), not this sampler
+            same = np.nonzero(np.diff(1.0 + times.astype(np.float64) * self.fps) <= 0.0)[0]
+            if len(same):
+                a, b = float(times[same[0]]), float(times[same[0] + 1])
+                raise ImportRefused(f"{where}.input: key times {a:g} s and {b:g} s are the same frame time at {self.fps:g} fps (too close)")
             values = self.decode(out)
             if not np.all(np.isfinite(values)):
                 raise ImportRefused(f"{where}.output: the values must be finite")
@@ -301,6 +307,8 @@ class AnimationImport:
         rp = quaternion_matrix(qp)
         tp = parent_world[:3, 3]
         times = np.unique(np.concatenate([c.times for c in chans]))
+        if np.any(np.diff(1.0 + times * self.fps) <= 0.0):
+            return None  # two channels' key times closer than the frame numbers tell apart: equal keys; resampled
         t0, q0, s0 = _trs(self.doc["nodes"][node])
         by_path = {c.path: c for c in chans}
         keys = []
