@@ -248,6 +248,11 @@ def test_frame_range_limits_shutter_and_frames_outside_the_range():
     # A scene without an animation block is the same at every frame.
     plain = validate_scene(tiny_scene())
     assert scene_at(plain, 40) == plain
+    # but `clfarm render --frame K` of a still renders its one frame, 1, and names any other (as submit --frames
+    # refuses a still): frame 40 of a scene without animation was rendered as the still
+    assert frame_document(tiny_scene(), 1) == scene_at(plain, 1).model_dump(mode="json")
+    with pytest.raises(SceneError, match="frame: 40 is not a frame of the scene: it has no animation block, so its one frame is 1"):
+        frame_document(tiny_scene(), 40)
 
 
 def test_transform_tracks_slerp_rotations_and_decompose_matrices():

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from .errors import SceneError
 from .limits import DEFAULT_LIMITS, Limits
 from .scene import validate_scene
 from .timeline import scene_at
@@ -24,4 +25,7 @@ def frame_document(data: Any, frame: int | None, limits: Limits = DEFAULT_LIMITS
     """
     if frame is None:
         return data
-    return scene_at(validate_scene(data, limits), frame, limits).model_dump(mode="json")
+    scene = validate_scene(data, limits)
+    if scene.animation is None and frame != 1:  # (as `submit --frames` says of a still: no frames to pick)
+        raise SceneError([f"frame: {frame} is not a frame of the scene: it has no animation block, so its one frame is 1 (a still)"])
+    return scene_at(scene, frame, limits).model_dump(mode="json")
