@@ -391,6 +391,25 @@ def test_a_shapes_geometry_track_that_changes_while_the_shutter_is_open_is_refus
     validate_scene(scene({"target": "shapes[0].center", "keys": _keys([0, 0.6, 0], [0, 0.6, 0])}))  # keys alike: still
 
 
+def test_an_emitter_that_swings_back_within_the_shutter_is_refused_as_one_that_moves():
+    """The ceiling light slides out and back within frame 1's shutter [1, 2]: equal at the shutter's ends, it was
+    accepted and rendered sharp (the worker follows a swing only for the shapes it blurs: not emitters)."""
+    d = tiny_scene(width=16, height=16, spp=1)
+    at = {"translate": [0, 2.5, 0], "scale": 0.5}
+    out = {"translate": [0.5, 2.5, 0], "scale": 0.5}
+    d["animation"] = {"start": 1, "end": 3, "tracks": [{"target": "shapes[2].transform", "keys": _keys(at, out, at, frames=[1, 1.5, 2])}]}
+    d["camera"]["shutter"] = {"open": 0.0, "close": 1.0}
+    with pytest.raises(SceneError) as e:
+        validate_scene(d)
+    assert e.value.messages == [
+        "shapes[2].transform: at frame 1 an emitting rectangle moves while the shutter is open; moving lights are not blurred (yet)"
+    ]
+    d["shapes"][2].pop("emission")  # a swinging non-emitter is blurred (worker/motion_blur.py): accepted
+    validate_scene(d)
+    d["shapes"][2]["emission"], d["camera"]["shutter"] = [6, 6, 6], {"open": 0.0, "close": 0.0}
+    validate_scene(d)  # an instantaneous shutter: frame k's position
+
+
 def test_bad_shutter_steps_are_a_422_over_http(api_farm):  # noqa: F811
     """camera.shutter.steps (tests/test_motion_steps.py) outside 2..64 is refused by the API, naming the field."""
     import httpx

@@ -683,6 +683,7 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     changing = _shape_fields_in_shutter(scene, targets, frames)
     if changing:
         return [changing]
+    swings = _unblurred_swings(scene, targets, frames)
     # every track once at all the shutters' ends (`scenes_at_times`), each end's objects validated
     ends = np.array([[f + shutter.open, f + shutter.close] for f in frames], np.float64).ravel()
     scenes = scenes_at_times(scene, ends, limits, arrays=True)
@@ -695,7 +696,8 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
         a, b = next(scenes), next(scenes)
         for i, (s0, s1) in enumerate(zip(a.shapes, b.shapes, strict=True)):
             if s0 is s1 or np.array_equal(s0.matrix(), s1.matrix()):  # (a shape no track moves: the same object)
-                continue
+                if frame not in swings.get(i, ()):
+                    continue
             what = motion_problem(s0, s1)
             if what:
                 return [f"shapes[{i}].transform: at frame {frame} {what}"]
@@ -731,6 +733,34 @@ def _shape_fields_in_shutter(scene: Scene, targets: list[Target], frames: range)
                 f"only a shape's transform is motion blurred: animate {name}.transform instead (e.g. a translate)"
             )
     return None
+
+
+def _unblurred_swings(scene: Scene, targets: list[Target], frames: range) -> dict[int, set[int]]:
+    """{shape index: the frames at which it moves while the shutter is open yet is back where it was at the close
+    (a swing, a full turn)} of the shapes that `motion_problem` refuses to move (emitters), by their transform
+    tracks' matrices at `_SHUTTER_PROBES` times per shutter. The worker follows such a swing only for the shapes it
+    blurs (worker/motion_blur.py shutter_steps); judged at the shutter's ends alone, a spinning emitter was accepted
+    and rendered sharp."""
+    animation, shutter = scene.animation, scene.camera.shutter
+    assert animation is not None and shutter is not None
+    chosen = [
+        (target.owner[1], track)
+        for track, target in zip(animation.tracks, targets, strict=True)
+        if target.field == "transform"
+        and len(target.owner) == 2
+        and target.owner[0] == "shapes"
+        and motion_problem(scene.shapes[target.owner[1]], scene.shapes[target.owner[1]]) is not None
+    ]
+    if not chosen:
+        return {}
+    u = np.linspace(0.0, 1.0, _SHUTTER_PROBES)
+    ts = (np.asarray(frames, np.float64)[:, None] + shutter.open + u[None, :] * (shutter.close - shutter.open)).ravel()
+    out = {}
+    for (i, _), m in zip(chosen, tracks_matrices([t for _, t in chosen], ts), strict=True):
+        m = m.reshape(len(frames), _SHUTTER_PROBES, 4, 4)
+        moved = ~np.all(m == m[:, :1], axis=(1, 2, 3))
+        out[i] = {frames[int(j)] for j in np.nonzero(moved)[0]}
+    return out
 
 
 def motion_problem(s0, s1) -> str | None:
