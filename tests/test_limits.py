@@ -25,6 +25,7 @@ LIMITS = {
     "CLFARM_LIMIT_MAX_TRIANGLES": "10",
     "CLFARM_LIMIT_MAX_VOLUME_VOXELS": "1000",
     "CLFARM_LIMIT_MAX_TEXTURE_TEXELS": "100",
+    "CLFARM_LIMIT_MAX_TASKS": "8",
     "CLFARM_MAX_QUEUED_JOBS_PER_CLIENT": "3",
 }
 MAX_UPLOAD, MAX_SCENE = 4096, 16384
@@ -113,6 +114,15 @@ def test_resolution(http):
 def test_samples_per_pixel(http):
     refused(http, scene(spp=65), 422, "integrator", "spp: 65 exceeds the limit max_spp=64")
     accepted(http, scene(spp=64))
+
+
+def test_tasks_tiles_times_frames(http):
+    """A job's tasks (tiles × frames) are enqueued at once by one Redis script, which blocks the farm meanwhile: a
+    still of 4-px tiles on a 8192² film (4M tasks) or 10000 frames of 100 tiles were accepted."""
+    refused(http, {**scene(), "film": {"width": 32, "height": 12, "tile_size": 4}}, 422, "film.tile_size: 24 tiles of 4 px")
+    animated = {**scene(), "animation": {"start": 1, "end": 3}}  # 4 tiles a frame
+    refused(http, animated, 422, "film.tile_size: 4 tiles of 16 px a frame × 3 frame(s) = 12 tasks exceed the limit max_tasks=8")
+    accepted(http, {**animated, "animation": {"start": 1, "end": 3, "step": 2}})  # frames 1 and 3: 8 tasks
 
 
 def test_spheres(http):

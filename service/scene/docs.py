@@ -45,6 +45,7 @@ ENV_PREFIX = "CLFARM_LIMIT_"  # service.settings reads CLFARM_LIMIT_<NAME> into 
 FIELD_LIMITS: dict[str, tuple[str, ...]] = {
     "Film.width": ("max_width", "max_pixels"),
     "Film.height": ("max_height", "max_pixels"),
+    "Film.tile_size": ("max_tasks",),
     "IntegratorBase.spp": ("max_spp",),
     "PathIntegrator.max_depth": ("max_depth",),
     "PhotonIntegrator.max_depth": ("max_depth",),
@@ -79,7 +80,7 @@ FIELD_LIMITS: dict[str, tuple[str, ...]] = {
     "Volume.asset": ("max_volume_voxels",),
     "ImageTexture.file": ("max_texture_texels",),
     "ImageTexture.asset": ("max_texture_texels",),
-    "Animation.end": ("max_frames",),
+    "Animation.end": ("max_frames", "max_tasks"),
     "Animation.tracks": ("max_animation_keys",),
 }
 

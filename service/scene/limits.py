@@ -37,6 +37,12 @@ class Limits(BaseModel):
     max_photons: int = Field(default=100_000_000, ge=1, description="photons × passes of a photon-mapping job")
     max_frames: int = Field(default=10_000, ge=1, description="frames of an animation's range (start to end by step)")
     max_animation_keys: int = Field(default=100_000, ge=1, description="keyframes of all an animation's tracks together")
+    max_tasks: int = Field(
+        default=1_000_000,
+        ge=1,
+        description="tiles × frames of one job: its farm tasks, all enqueued by the submit in one Redis script "
+        "(~30 µs each: a million block the farm for ~30 s, about a tile lease)",
+    )
     max_json_depth: int = Field(default=64, ge=8, description="levels of nested arrays and objects in a scene document")
     max_coordinate: int = Field(
         default=1_000_000,

@@ -107,6 +107,24 @@ class Scene(ContractModel):
         return self
 
     @model_validator(mode="after")
+    def _task_count(self, info: ValidationInfo) -> Scene:
+        # Before the animation's checks (they evaluate every frame): a job is frames × tiles tasks, which the submit
+        # enqueues at once, so a 8192² film of 4-px tiles (4M tasks) or 10000 frames of 100 tiles blocked the farm.
+        limits = limits_of(info)
+        x0, y0, x1, y1 = self.film.window()
+        size = self.film.tile_size
+        tiles = -(-(x1 - x0) // size) * -(-(y1 - y0) // size)
+        frames = self.animation.frame_count() if self.animation is not None else 1
+        if tiles * frames > limits.max_tasks:
+            raise SceneError(
+                [
+                    f"film.tile_size: {tiles} tiles of {size} px a frame × {frames} frame(s) = {tiles * frames} tasks exceed "
+                    f"the limit max_tasks={limits.max_tasks} (larger tiles, or fewer frames a job)"
+                ]
+            )
+        return self
+
+    @model_validator(mode="after")
     def _animation_checks(self, info: ValidationInfo) -> Scene:
         # Runs after the cross-checks: the tracks' targets are resolved against a scene that is otherwise valid.
         problems = check_animation(self, limits_of(info))
