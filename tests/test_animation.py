@@ -437,3 +437,27 @@ def test_camera_keys_through_a_degenerate_camera_are_a_422_naming_the_shutter_ov
         r = http.post("/v1/jobs", json=panning(1, degrees=180, steps=2))
     assert r.status_code == 422, r.text
     assert any(e.startswith("camera.shutter: at frame 2 the camera's eye passes through its target") for e in r.json()["errors"]), r.json()
+
+
+def test_moving_spheres_and_disks_over_a_sequence_are_checked_by_array_math_not_by_their_model_at_every_frame(monkeypatch):
+    """The contract validated every moving shape's model at every frame: 100 moving spheres over 1000 frames took
+    ~50 s of a submit. Spheres and disks whose one track is their transform are now taken by array math over all
+    frames (`timeline._trusted_owners`, as for the shutter's ends); one that fails is still refused by its model."""
+    from service.scene import timeline
+
+    models = []
+    real = timeline._revalidated
+    monkeypatch.setattr(timeline, "_revalidated", lambda obj, fields, limits: models.append(obj.type) or real(obj, fields, limits))
+    d = tiny_scene(width=8, height=8, spp=1)
+    d["shapes"] += [{"type": "sphere", "center": [0.1 * i, 0.2, 0], "radius": 0.05} for i in range(10)]
+    d["shapes"].append({"type": "disk", "radius": 0.1, "transform": [{"translate": [0, 1, 0]}]})
+    slide = _keys({"translate": [0, 0, 0]}, {"translate": [0.3, 0.1, 0], "rotate": [0, 0.3826834, 0, 0.9238795]}, frames=[1, 40])
+    d["animation"] = {"start": 1, "end": 40, "tracks": [{"target": f"shapes[{i}].transform", "keys": slide} for i in range(3, 14)]}
+    validate_scene(d)
+    assert "sphere" not in models and "disk" not in models, models
+    d["animation"]["tracks"][4]["keys"] = _keys({"scale": 1}, {"scale": -1}, frames=[1, 13])  # flat at frame 7
+    with pytest.raises(SceneError) as e:
+        validate_scene(d)
+    assert e.value.messages == [
+        "animation.tracks[4]: at frame 7, shapes[7].transform[0].matrix: matrix is singular (its upper 3x3 has zero determinant)"
+    ]

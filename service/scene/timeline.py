@@ -485,20 +485,22 @@ def check_animation(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]:
     if errors:
         return errors
     frames = np.array(animation.frames(), dtype=np.float64)
-    values = []
-    for i, track in enumerate(animation.tracks):
-        try:
-            values.append(track_values(track, frames))
-        except ValueError as e:  # a hermite rotation whose huge tangents overflow to no rotation at a frame
-            return [f"animation.tracks[{i}]: {e} (at one of the frames {animation.start}-{animation.end})"]
-    from .shutter_keys import ends_clear  # (it reads the tracks through this module)
-
-    # the frames whose camera surely passes its model (array math over all frames): not validated one by one
-    camera_valid = ends_clear(scene, frames, limits)
+    try:
+        values = tracks_values(animation.tracks, frames)  # (every track once for all frames, bit for bit track_values)
+    except ValueError:  # a hermite rotation that reaches no rotation at a frame: name its track
+        for i, track in enumerate(animation.tracks):
+            try:
+                track_values(track, frames)
+            except ValueError as e:
+                return [f"animation.tracks[{i}]: {e} (at one of the frames {animation.start}-{animation.end})"]
+        raise
+    # the owners that surely pass their models at each frame (array math over all frames: the camera, moving
+    # spheres and disks) are not validated one by one: 100 moving spheres over 1000 frames took ~50 s
+    trusted_at = _trusted_owners(scene, targets, values, frames, limits)
     previous: dict[tuple, dict[str, Any]] | None = None
     for j, t in enumerate(frames):
         now = [v[j] for v in values]
-        trusted = {("camera",)} if camera_valid[j] else set()
+        trusted = trusted_at[j]
         _, problems = _checked_updates(scene, targets, now, float(t), limits, skip=previous, trusted=trusted)
         if problems:
             return problems  # the first frame that fails: one frame's messages say what to fix
