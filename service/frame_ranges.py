@@ -16,6 +16,7 @@ negative frame keeps its sign: ``shot.-007.exr``). A name without ``#`` gets
 from __future__ import annotations
 
 import copy
+import math
 import re
 from dataclasses import dataclass
 from typing import Any
@@ -67,12 +68,21 @@ def apply_range(scene: dict, frames: FrameRange, option: str = "--frames") -> di
     anim = scene.get("animation") if isinstance(scene, dict) else None
     if not isinstance(anim, dict):
         raise FrameRangeError(f"{option}: the scene has no animation block, so it has no frames to pick (it renders as a still)")
-    lo, hi = int(anim.get("start", 1)), int(anim.get("end", 1))
+    lo, hi = _frame_number(anim, "start", option), _frame_number(anim, "end", option)
     if frames.start < lo or frames.end > hi:
         raise FrameRangeError(f"{option}: {frames} is outside the scene's animation frames {lo}-{hi}")
     out = copy.deepcopy(scene)
     out["animation"].update(start=frames.start, end=frames.start + (len(frames.frames()) - 1) * frames.step, step=frames.step)
     return out
+
+
+def _frame_number(anim: dict, name: str, option: str) -> int:
+    """The document's ``animation.<name>`` (not validated yet: the API does that), or `FrameRangeError`: a string,
+    null, list or 1e400 there was a traceback (int() of it) before the farm could name the field."""
+    value = anim.get(name, 1)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value != int(value):
+        raise FrameRangeError(f"{option}: the scene's animation.{name} is {value!r}, not a frame number")
+    return int(value)
 
 
 def has_pattern(name: str) -> bool:

@@ -79,6 +79,10 @@ def test_frame_ranges_parse_and_errors_name_the_option():
         apply_range(scene, parse_range("5-12"))
     with pytest.raises(FrameRangeError, match="no animation block"):
         apply_range(tiny_scene(), parse_range("1-3"))
+    for bad in ("abc", None, [1], float("inf"), 1.5, True):  # (int() of them was a traceback, or 1.5 read as 1)
+        broken = {**scene, "animation": {**scene["animation"], "end": bad}}
+        with pytest.raises(FrameRangeError, match=r"--frames: the scene's animation.end is .*, not a frame number"):
+            apply_range(broken, parse_range("1-3"))
     assert frame_name("out/shot.####.exr", 7) == "out/shot.0007.exr" and frame_name("a#b##", 3) == "a3b03"
     assert frame_name("s.###.exr", -7) == "s.-07.exr" and frame_name("s.#.exr", 1234) == "s.1234.exr"
     assert sequence_pattern("out/shot.exr") == "out/shot.####.exr"
