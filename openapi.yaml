@@ -8747,7 +8747,7 @@ components:
             type: array
           - type: 'null'
           default: null
-          description: 'd rotate / d frame: the rate of the quaternion''s [x, y, z, w] components per frame'
+          description: 'd rotate / d frame: the rate of the quaternion''s [x, y, z, w] components per frame (at most 1e+06)'
           title: Rotate
         scale:
           anyOf:
