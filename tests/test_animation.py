@@ -175,6 +175,33 @@ def _keys(*values, frames=None):
             {"target": "shapes[2].emission", "interpolation": "cubic", "keys": _keys([6] * 3, [0] * 3, [6] * 3, frames=[1, 2, 5])},
             "animation.tracks[5]: at frame 3, shapes[2].emission[0]: must be >= 0",  # the spline undershoots its keys
         ),
+        # quaternions that overflow or reach no rotation were refused by a message naming no field
+        (
+            {"target": "shapes[1].transform", "keys": _keys({"rotate": [1e200, 0, 0, 0]}, {"rotate": [0, 0, 0, 1]})},
+            "animation.tracks[5].keys[0].value.rotate.rotate: a rotation quaternion's squared length overflows",
+        ),
+        (
+            {
+                "target": "shapes[1].transform",
+                "interpolation": "hermite",
+                "keys": [
+                    {"frame": 1, "value": {"rotate": [0, 0, 0, 1]}, "in_tangent": {}, "out_tangent": {"rotate": [1e308, 0, 0, 0]}},
+                    {"frame": 3, "value": {"rotate": [0, 0, 0, 1]}, "in_tangent": {}, "out_tangent": {}},
+                ],
+            },
+            "animation.tracks[5].keys[0].out_tangent.rotate[0]: 1e+308 is beyond 1e+06 per frame",
+        ),
+        (  # w = 1 + (m0 - m1) / 4 = 0 at frame 2: no rotation there
+            {
+                "target": "shapes[1].transform",
+                "interpolation": "hermite",
+                "keys": [
+                    {"frame": 1, "value": {"rotate": [0, 0, 0, 1]}, "in_tangent": {}, "out_tangent": {"rotate": [0, 0, 0, -2]}},
+                    {"frame": 3, "value": {"rotate": [0, 0, 0, 1]}, "in_tangent": {"rotate": [0, 0, 0, 2]}, "out_tangent": {}},
+                ],
+            },
+            "animation.tracks[5]: a rotation quaternion must be non-zero (at one of the frames 1-5)",
+        ),
         (
             {"target": "camera.target", "keys": _keys([0, 1, 4], frames=[5])},
             "animation.tracks[0], animation.tracks[1], animation.tracks[5]: at frame 1, camera.target: must differ from eye",
@@ -221,6 +248,11 @@ def test_frame_range_limits_shutter_and_frames_outside_the_range():
     # A scene without an animation block is the same at every frame.
     plain = validate_scene(tiny_scene())
     assert scene_at(plain, 40) == plain
+    # but `clfarm render --frame K` of a still renders its one frame, 1, and names any other (as submit --frames
+    # refuses a still): frame 40 of a scene without animation was rendered as the still
+    assert frame_document(tiny_scene(), 1) == scene_at(plain, 1).model_dump(mode="json")
+    with pytest.raises(SceneError, match="frame: 40 is not a frame of the scene: it has no animation block, so its one frame is 1"):
+        frame_document(tiny_scene(), 40)
 
 
 def test_transform_tracks_slerp_rotations_and_decompose_matrices():
@@ -329,6 +361,58 @@ def test_an_inline_meshs_transform_and_emission_are_animated_and_checked_by_thei
         validate_scene(scene)
 
 
+def test_a_shapes_geometry_track_that_changes_while_the_shutter_is_open_is_refused_by_its_track():
+    """Only a shape's transform is motion blurred: a sphere's ``center`` track under an open shutter was
+    accepted and rendered at frame k's centre (the same pixels as with the shutter closed), a sharp frame
+    where a blurred one was asked for."""
+
+    def scene(track: dict, shutter: bool = True) -> dict:
+        d = tiny_scene(width=16, height=16, spp=1)
+        d["animation"] = {"start": 1, "end": 5, "tracks": [{"target": "camera.fov", "keys": _keys(40)}, track]}
+        if shutter:
+            d["camera"]["shutter"] = {"open": -0.25, "close": 0.25}
+        return d
+
+    center = {"target": "shapes[0].center", "keys": _keys([0, 0.6, 0], [1, 0.6, 0], frames=[1, 5])}
+    with pytest.raises(SceneError) as e:
+        validate_scene(scene(center))
+    assert e.value.messages == [
+        "animation.tracks[1]: shapes[0].center changes while the shutter is open (at frame 1); "
+        "only a shape's transform is motion blurred: animate shapes[0].transform instead (e.g. a translate)"
+    ]
+    # a step radius that jumps at frame 3 (inside frame 3's shutter) is refused there; one that jumps at 3.5,
+    # between two frames' shutters, changes during none of them
+    radius = {"target": "shapes[0].radius", "interpolation": "step", "keys": _keys(0.6, 0.3, frames=[1, 3])}
+    with pytest.raises(SceneError, match=r"tracks\[1\]: shapes\[0\].radius changes while the shutter is open \(at frame 3\)"):
+        validate_scene(scene(radius))
+    validate_scene(scene({**radius, "keys": _keys(0.6, 0.3, frames=[1, 3.5])}))
+    validate_scene(scene(center, shutter=False))  # a closed shutter: frame k's centre is the whole frame
+    validate_scene(scene({"target": "shapes[2].emission", "keys": _keys([6] * 3, [1] * 3, frames=[1, 5])}))  # (as a light)
+    validate_scene(scene({"target": "shapes[0].center", "keys": _keys([0, 0.6, 0], [0, 0.6, 0])}))  # keys alike: still
+
+
+def test_an_emitter_that_swings_back_within_the_shutter_is_blurred_over_its_swing():
+    """The ceiling light slides out and back within frame 1's shutter [1, 2]: equal at the shutter's ends. Moving
+    emitters are blurred (tests/test_motion_emitters.py), so the swing is accepted, and the worker's step choice
+    follows it (more than the two ends, where the ends alone would render it sharp at frame k)."""
+    from service.scene.timeline import scene_at
+    from worker.motion_blur import shutter_steps
+
+    d = tiny_scene(width=16, height=16, spp=1)
+    at = {"translate": [0, 2.5, 0], "scale": 0.5}
+    out = {"translate": [0.5, 2.5, 0], "scale": 0.5}
+    d["animation"] = {"start": 1, "end": 3, "tracks": [{"target": "shapes[2].transform", "keys": _keys(at, out, at, frames=[1, 1.5, 2])}]}
+    d["camera"]["shutter"] = {"open": 0.0, "close": 1.0}
+    scene = validate_scene(d)
+    assert scene.shapes[2].is_emitter()
+    steps = shutter_steps(scene_at(scene, 1))
+    assert steps is not None and len(steps.times) > 2 and 2 in steps.matrices
+    swung = [m[0, 3] for m in steps.matrices[2]]
+    assert swung[0] == swung[-1] and max(swung) > swung[0] + 0.1  # out and back within the shutter
+    d["camera"]["shutter"] = {"open": 0.0, "close": 0.0}
+    assert shutter_steps(scene_at(validate_scene(d), 1)) is None  # an instantaneous shutter: frame k's position
+
+
 def test_bad_shutter_steps_are_a_422_over_http(api_farm):  # noqa: F811
     """camera.shutter.steps (tests/test_motion_steps.py) outside 2..64 is refused by the API, naming the field."""
     import httpx
@@ -356,3 +440,27 @@ def test_camera_keys_through_a_degenerate_camera_are_a_422_naming_the_shutter_ov
         r = http.post("/v1/jobs", json=panning(1, degrees=180, steps=2))
     assert r.status_code == 422, r.text
     assert any(e.startswith("camera.shutter: at frame 2 the camera's eye passes through its target") for e in r.json()["errors"]), r.json()
+
+
+def test_moving_spheres_and_disks_over_a_sequence_are_checked_by_array_math_not_by_their_model_at_every_frame(monkeypatch):
+    """The contract validated every moving shape's model at every frame: 100 moving spheres over 1000 frames took
+    ~50 s of a submit. Spheres and disks whose one track is their transform are now taken by array math over all
+    frames (`timeline._trusted_owners`, as for the shutter's ends); one that fails is still refused by its model."""
+    from service.scene import timeline
+
+    models = []
+    real = timeline._revalidated
+    monkeypatch.setattr(timeline, "_revalidated", lambda obj, fields, limits: models.append(obj.type) or real(obj, fields, limits))
+    d = tiny_scene(width=8, height=8, spp=1)
+    d["shapes"] += [{"type": "sphere", "center": [0.1 * i, 0.2, 0], "radius": 0.05} for i in range(10)]
+    d["shapes"].append({"type": "disk", "radius": 0.1, "transform": [{"translate": [0, 1, 0]}]})
+    slide = _keys({"translate": [0, 0, 0]}, {"translate": [0.3, 0.1, 0], "rotate": [0, 0.3826834, 0, 0.9238795]}, frames=[1, 40])
+    d["animation"] = {"start": 1, "end": 40, "tracks": [{"target": f"shapes[{i}].transform", "keys": slide} for i in range(3, 14)]}
+    validate_scene(d)
+    assert "sphere" not in models and "disk" not in models, models
+    d["animation"]["tracks"][4]["keys"] = _keys({"scale": 1}, {"scale": -1}, frames=[1, 13])  # flat at frame 7
+    with pytest.raises(SceneError) as e:
+        validate_scene(d)
+    assert e.value.messages == [
+        "animation.tracks[4]: at frame 7, shapes[7].transform[0].matrix: matrix is singular (its upper 3x3 has zero determinant)"
+    ]

@@ -79,6 +79,10 @@ def test_frame_ranges_parse_and_errors_name_the_option():
         apply_range(scene, parse_range("5-12"))
     with pytest.raises(FrameRangeError, match="no animation block"):
         apply_range(tiny_scene(), parse_range("1-3"))
+    for bad in ("abc", None, [1], float("inf"), 1.5, True):  # (int() of them was a traceback, or 1.5 read as 1)
+        broken = {**scene, "animation": {**scene["animation"], "end": bad}}
+        with pytest.raises(FrameRangeError, match=r"--frames: the scene's animation.end is .*, not a frame number"):
+            apply_range(broken, parse_range("1-3"))
     assert frame_name("out/shot.####.exr", 7) == "out/shot.0007.exr" and frame_name("a#b##", 3) == "a3b03"
     assert frame_name("s.###.exr", -7) == "s.-07.exr" and frame_name("s.#.exr", 1234) == "s.1234.exr"
     assert sequence_pattern("out/shot.exr") == "out/shot.####.exr"
@@ -252,6 +256,19 @@ def test_cli_submit_frames_wait_retry_frame_and_fetch_one_frame(shared_farm, tmp
         fetch_frames(shared_farm.client, jid, tmp_path / "x.exr", 3, None)
     with pytest.raises(FrameRangeError, match="-o: .* sequence of 2 frames; name them with #"):
         fetch_frames(shared_farm.client, jid, tmp_path / "all.exr", None, None)
+    # Outputs that cannot be written are named before any frame is downloaded (they were tracebacks, exit 1,
+    # after the frames before them were written): a folder that is a file, a run of # too long for a file name.
+    from service.output_files import OutputPathError
+
+    blocker = tmp_path / "file"
+    blocker.write_text("a file, not a folder")
+    with pytest.raises(OutputPathError, match=r"--preview .*file/0002\.png: cannot be written"):
+        fetch_frames(shared_farm.client, jid, tmp_path / "ok.####.exr", None, blocker / "####.png")
+    assert not list(tmp_path.glob("ok.*.exr")), "nothing is written when one output cannot be"
+    with pytest.raises(OutputPathError, match="-o .*: cannot be written"):
+        fetch_frames(shared_farm.client, jid, tmp_path / ("#" * 300 + ".exr"), None, None)
+    refused = clfarm("fetch", jid, "-o", blocker / "shot.####.exr", env=env)
+    assert refused.returncode == 2 and "-o " in refused.stderr and "cannot be written" in refused.stderr, refused.stderr
     kept = shared_farm.data / "jobs" / jid / "frames" / "4.png"
     assert shared_farm.client.http.get(f"/v1/jobs/{jid}/frames/4/preview.png").status_code == 200 and kept.is_file()
     # retry --frame renders frame 4 again (it was done: all its tiles); the job is done again, the same bits.

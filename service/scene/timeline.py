@@ -485,15 +485,22 @@ def check_animation(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]:
     if errors:
         return errors
     frames = np.array(animation.frames(), dtype=np.float64)
-    values = [track_values(track, frames) for track in animation.tracks]
-    from .shutter_keys import ends_clear  # (it reads the tracks through this module)
-
-    # the frames whose camera surely passes its model (array math over all frames): not validated one by one
-    camera_valid = ends_clear(scene, frames, limits)
+    try:
+        values = tracks_values(animation.tracks, frames)  # (every track once for all frames, bit for bit track_values)
+    except ValueError:  # a hermite rotation that reaches no rotation at a frame: name its track
+        for i, track in enumerate(animation.tracks):
+            try:
+                track_values(track, frames)
+            except ValueError as e:
+                return [f"animation.tracks[{i}]: {e} (at one of the frames {animation.start}-{animation.end})"]
+        raise
+    # the owners that surely pass their models at each frame (array math over all frames: the camera, moving
+    # spheres and disks) are not validated one by one: 100 moving spheres over 1000 frames took ~50 s
+    trusted_at = _trusted_owners(scene, targets, values, frames, limits)
     previous: dict[tuple, dict[str, Any]] | None = None
     for j, t in enumerate(frames):
         now = [v[j] for v in values]
-        trusted = {("camera",)} if camera_valid[j] else set()
+        trusted = trusted_at[j]
         _, problems = _checked_updates(scene, targets, now, float(t), limits, skip=previous, trusted=trusted)
         if problems:
             return problems  # the first frame that fails: one frame's messages say what to fix
@@ -778,6 +785,9 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     unblurred = emission_problem(scene, targets, frames)
     if unblurred:
         return [unblurred]
+    changing = _shape_fields_in_shutter(scene, targets, frames)
+    if changing:
+        return [changing]
     # every track once at all the shutters' ends (`scenes_at_times`), each end's objects validated
     ends = np.array([[f + shutter.open, f + shutter.close] for f in frames], np.float64).ravel()
     scenes = scenes_at_times(scene, ends, limits, arrays=True)
@@ -789,3 +799,34 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
             return [f"camera.shutter: at frame {frame} {keys.problem}"]
         next(scenes), next(scenes)  # (each end's changed objects are validated as they are made: a refusal raises)
     return []
+
+
+# a shape's fields an open shutter may see change without moving it (an emitter's radiance: its shutter mean, emission_problem)
+_UNBLURRED_SHAPE_FIELDS = frozenset({"transform", "emission"})
+_SHUTTER_PROBES = 9  # times per frame's shutter at which a track on a shape's geometry must hold still
+
+
+def _shape_fields_in_shutter(scene: Scene, targets: list[Target], frames: range) -> str | None:
+    """The message of the first track on a shape's geometry other than its transform (a sphere's ``center`` or
+    ``radius``, a box's ``min``...) whose value changes during a frame's open shutter, or None. Only a shape's
+    transform is motion blurred (worker/motion_blur.py reads the shapes' matrices): such a track was rendered at
+    frame k's value, a sharp frame where a blurred one was asked for."""
+    animation, shutter = scene.animation, scene.camera.shutter
+    assert animation is not None and shutter is not None
+    u = np.linspace(0.0, 1.0, _SHUTTER_PROBES)
+    ts = (np.asarray(frames, np.float64)[:, None] + shutter.open + u[None, :] * (shutter.close - shutter.open)).ravel()
+    for j, (track, target) in enumerate(zip(animation.tracks, targets, strict=True)):
+        if len(target.owner) != 2 or target.owner[0] != "shapes" or target.field in _UNBLURRED_SHAPE_FIELDS:
+            continue
+        alike = track.interpolation != "hermite" and all(k.value == track.keys[0].value for k in track.keys[1:])
+        if alike or track.keys[0].kind() == "transform":
+            continue  # (keys all alike: the same value at every time)
+        rows = track_array(track, ts).reshape(len(frames), _SHUTTER_PROBES, -1)
+        moved = np.nonzero(~np.all(rows == rows[:, :1], axis=(1, 2)))[0]
+        if len(moved):
+            name = f"{_owner_name(target.owner)}"
+            return (
+                f"animation.tracks[{j}]: {name}.{target.field} changes while the shutter is open (at frame {frames[int(moved[0])]}); "
+                f"only a shape's transform is motion blurred: animate {name}.transform instead (e.g. a translate)"
+            )
+    return None
