@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from farm_fixtures import api_farm  # noqa: F401
 
 from service.scene import SceneError, validate_scene
 from service.scene.timeline import scene_at, shutter_mean_radiance
@@ -83,3 +84,17 @@ def test_a_material_keyed_over_the_shutter_is_the_frames():
     blur = render_frame(scene_at(validate_scene(keyed), FRAME))[0].rgba
     at_frame = render_frame(scene_at(validate_scene(d), FRAME))[0].rgba
     assert np.array_equal(blur, at_frame)
+
+
+def test_a_moving_lamp_whose_emission_changes_within_the_shutter_is_a_422_over_http(api_farm):  # noqa: F811
+    """The API refuses the moving lamp's flash (the test above) with a 422 naming the emission's track and the frame;
+    the same lamp held still is accepted (201): its flash is rendered as its mean."""
+    import httpx
+
+    with httpx.Client(base_url=api_farm.url, timeout=30) as http:
+        r = http.post("/v1/jobs", json=lamp(FLASH))
+        assert r.status_code == 422, r.text
+        want = "animation.tracks[1]: shapes[0].emission changes while the shutter is open at frame 2, while the shape moves"
+        assert any(e.startswith(want) for e in r.json()["errors"]), r.json()
+        r = http.post("/v1/jobs", json=lamp(FLASH, moving=False))
+    assert r.status_code == 201, r.text
