@@ -103,3 +103,58 @@ def test_a_light_on_a_curved_track_gets_its_own_steps():
     chord = render_at(on_a_quarter_circle(64, steps=2))  # the one chord of K = 2 cuts the arc
     err, err_chord = block_error(blur, stills, 8), block_error(chord, stills, 8)  # measured: 0.0003, 0.0075
     assert err < 0.2 * err_chord, (err, err_chord)
+
+
+def _state_of_each_light(scene, u, lights: list[int]) -> np.ndarray:
+    """light_states' brute-force reference: each light rebuilt at each time from its tracks' values there
+    (`track_values`) and its rows taken by `_state`, one light and one time at a time."""
+    from service.scene.shutter_keys import shutter_times
+    from service.scene.timeline import targets_of, track_values
+    from worker.light_keys import POINT_ROWS, _state
+
+    targets, _ = targets_of(scene)
+    ts = shutter_times(scene, np.asarray(u, np.float64))
+    fields: dict[int, list] = {i: [] for i in lights}
+    for track, target in zip(scene.animation.tracks, targets, strict=True):
+        if target.owner[0] == "lights" and len(target.owner) == 2 and target.owner[1] in fields:
+            fields[target.owner[1]].append((target.field, track_values(track, ts)))
+    out = np.zeros((len(ts), len(lights), POINT_ROWS, 4))
+    for j, i in enumerate(lights):
+        light = scene.lights[i]
+        frame = _state(light, np.array([0.0, 0.0, 1.0]))[1, :3]
+        for n in range(len(ts)):
+            out[n, j] = _state(type(light).model_construct(**{**dict(light), **{f: v[n] for f, v in fields[i]}}), frame)
+    return out
+
+
+def test_the_lights_states_at_all_times_at_once_are_each_lights_own():
+    """light_states takes every light's rows at all the times at once (worker/light_keys.py `_states`): bit for bit
+    each light rebuilt at each time. Spots aimed by a target (passing through the position mid-shutter: the
+    frame's axis is kept) and by a direction, a keyed and a derived beam width, point lights, a swinging sun."""
+    from worker.light_keys import keyed_lights as keyed_of
+    from worker.light_keys import light_states
+
+    d = keyed_lights("point", 4)
+    spot = {"type": "spot", "position": [0.0, 0.0, 1.0], "intensity": 1.0}
+    d["lights"] += [
+        {**spot, "target": [0.1, 0.0, 1.0]},
+        {**spot, "direction": [0.0, 0.2, -1.0], "beam_width": 10.0},
+        {"type": "directional", "direction": [0.6, 0.2, -1.0], "irradiance": [1.0, 0.5, 0.2], "angular_radius": 2.0},
+    ]
+    d["animation"]["tracks"] += [
+        ramp("lights[2].target", [0.1, 0.0, 1.0], [-0.3, 0.0, 1.0]),  # on the position at u = 0.25
+        ramp("lights[2].cutoff_angle", 20.0, 50.0),
+        ramp("lights[3].direction", [0.0, 0.2, -1.0], [0.3, -0.2, -1.0]),
+        ramp("lights[3].beam_width", 10.0, 5.0),
+        ramp("lights[3].position", [0.0, 0.0, 1.0], [0.5, 0.0, 0.8]),
+        ramp("lights[4].direction", [0.6, 0.2, -1.0], [-0.6, 0.2, -1.0]),
+        ramp("lights[4].angular_radius", 2.0, 0.5),
+        ramp("lights[0].position", [-0.7, 0.2, 0.9], [-0.2, 0.2, 0.9]),
+    ]
+    scene = scene_at(validate_scene(d), FRAME)
+    lights = keyed_of(scene)
+    assert lights == [0, 1, 2, 3, 4]
+    u = np.linspace(0.0, 1.0, 33)
+    states = light_states(scene, u, lights)
+    assert np.array_equal(states, _state_of_each_light(scene, u, lights))
+    np.testing.assert_array_equal(states[8, 2, 1, :3], [-1.0, 0.0, 0.0])  # the target on the position: the frame's (-0.1 away)

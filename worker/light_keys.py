@@ -23,7 +23,7 @@ from kernels.layout import lights as layout
 from service.scene import Scene
 from service.scene.lights import DirectionalLight, PointLight, SpotLight
 from service.scene.shutter_keys import shutter_times
-from service.scene.timeline import targets_of, track_values
+from service.scene.timeline import targets_of, track_array
 
 POINT_ROWS = layout.MOTION_ROWS["LIGHT_MOTION_POINT_ROWS"]
 
@@ -69,23 +69,50 @@ def _state(light, fallback_axis: np.ndarray) -> np.ndarray:
 
 def light_states(scene: Scene, u, lights: list[int]) -> np.ndarray:
     """(len(u), len(lights), 3, 4) float64: the states of the lights ``lights`` (indices in ``scene.lights``) at the
-    fractions ``u`` of the frame's shutter, from their own tracks (each track once over all the times; a light
-    without tracks holds its state)."""
+    fractions ``u`` of the frame's shutter, from their own tracks (each track once over all the times, each light's
+    rows at all the times at once: `_states`; a light without tracks holds its state)."""
     assert scene.animation is not None
     targets, _ = targets_of(scene)
     ts = shutter_times(scene, np.asarray(u, np.float64))
     wanted = set(lights)
-    fields: dict[int, list[tuple[str, list]]] = {i: [] for i in lights}
+    fields: dict[int, dict[str, np.ndarray]] = {i: {} for i in lights}
     for track, target in zip(scene.animation.tracks, targets, strict=True):
         if target.owner[0] == "lights" and len(target.owner) == 2 and target.owner[1] in wanted:
-            fields[target.owner[1]].append((target.field, track_values(track, ts)))
+            fields[target.owner[1]][target.field] = track_array(track, ts)
     out = np.zeros((len(ts), len(lights), POINT_ROWS, 4))
     for j, i in enumerate(lights):
-        light = scene.lights[i]
-        frame = _state(light, np.array([0.0, 0.0, 1.0]))[1, :3]
-        for n in range(len(ts)):
-            moved = type(light).model_construct(**{**dict(light), **{f: v[n] for f, v in fields[i]}})
-            out[n, j] = _state(moved, frame)
+        out[:, j] = _states(scene.lights[i], fields[i], len(ts))
+    return out
+
+
+def _states(light, keyed: dict[str, np.ndarray], n: int) -> np.ndarray:
+    """(n, 3, 4) float64: `_state`'s rows of ``light`` at n times, its fields ``keyed`` (name: (n, c) the track's
+    values there) replacing its own (the same operations as `_state` on each time's light, element-wise: an axis
+    of zero length keeps the frame's)."""
+
+    def field(name: str) -> np.ndarray:  # (n, c)
+        if name in keyed:
+            return keyed[name]
+        return np.broadcast_to(np.atleast_1d(np.asarray(getattr(light, name), np.float64)), (n, np.size(getattr(light, name))))
+
+    out = np.zeros((n, POINT_ROWS, 4))
+    if isinstance(light, DirectionalLight):
+        axis = field("direction")
+        out[:, 0, 3] = np.radians(field("angular_radius")[:, 0])
+        le = field("irradiance")
+    else:
+        out[:, 0, :3] = field("position")
+        le = field("intensity")
+        axis = np.broadcast_to(np.array([0.0, 0.0, 1.0]), (n, 3))
+        if isinstance(light, SpotLight):
+            axis = field("direction") if "direction" in keyed or light.direction is not None else field("target") - field("position")
+            cutoff = field("cutoff_angle")[:, 0]
+            beam = field("beam_width")[:, 0] if "beam_width" in keyed or light.beam_width is not None else 0.75 * cutoff
+            out[:, 0, 3], out[:, 1, 3] = np.radians(cutoff), np.radians(beam)
+    norm = np.linalg.norm(axis, axis=1)[:, None]
+    frame = _state(light, np.array([0.0, 0.0, 1.0]))[1, :3]
+    out[:, 1, :3] = np.where(norm > 1e-12, axis / np.where(norm > 1e-12, norm, 1.0), frame)
+    out[:, 2, :3] = le
     return out
 
 
