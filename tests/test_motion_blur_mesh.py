@@ -222,11 +222,14 @@ def test_moving_rectangles_and_quads_are_accepted_emitting_ones_too(shape):
     validate_scene(d)
     d["shapes"][0]["emission"] = [1, 1, 1]  # (sampled where it is at the sample's time: tests/test_motion_emitters.py)
     validate_scene(d)
-    d["integrator"] = {"type": "bdpt"}
+    d["integrator"] = {"type": "bdpt"}  # (its subpaths at the sample's time: tests/test_motion_bdpt.py)
     d["lights"] = [{"type": "point", "position": [1, 2, 3], "intensity": 6}]
+    validate_scene(d)
+    d["integrator"] = {"type": "photon"}
     with pytest.raises(SceneError) as e:
         validate_scene(d)
-    assert any("camera.shutter: motion blur is rendered by the path integrator only" in m for m in e.value.messages), e.value.messages
+    want = "camera.shutter: motion blur is rendered by the path and bdpt integrators only"
+    assert any(want in m for m in e.value.messages), e.value.messages
 
 
 def test_packet_and_per_lane_traversals_render_a_moving_box_alike():

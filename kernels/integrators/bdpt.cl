@@ -22,6 +22,18 @@
 // position (one slot per light vertex), which the host adds into the tile's
 // light image (worker/integrators/bdpt.py).
 //
+// Motion blur (an open camera.shutter): each camera sample has one time over the
+// shutter, from the path integrator's own dimension (BDPT_TIME_DIM: sample i of a pixel
+// has it whatever the tile), and both of its subpaths live at that time: every ray and
+// shadow ray is traced through the BVH at it, a moving triangle's normals are those at
+// it, a light subpath or a next-event estimate starts on a moving emitter where the
+// emitter is then (the light motion table: lights/light.cl light_moving_point) and on a
+// keyed point or spot light in its state then (light_moving_point_light), and the
+// densities of the MIS weights take the emitter's area and the spot's cone at the time
+// (bdpt_light_area, bdpt_point_state). Built without -DSCENE_MOTION (nothing moves) the
+// time only reaches the BVH, whose still records ignore it: the bits of a closed shutter.
+// The camera is the frame's: the contract refuses a camera that moves over the shutter.
+//
 // Debug (tests): strategy_s >= 0 renders the one strategy (strategy_s, strategy_t),
 // unweighted: each such image alone is an unbiased estimate of the light that
 // strategy can carry.
@@ -49,6 +61,9 @@
 #define BDPT_LIGHT_START_DIM 0x10000000u
 #define BDPT_LIGHT_DIM 0x10000010u
 #define BDPT_NEE_DIM 0x20000000u
+// The sample's time over the shutter: the path integrator's PATH_TIME_DIM (integrators/path.cl), so
+// that a bdpt and a path render of one scene see the same time in each pixel sample.
+#define BDPT_TIME_DIM 0xFFFFu
 
 #define VERTEX_CAMERA 0
 #define VERTEX_LIGHT 1
@@ -148,14 +163,46 @@ inline int light_is_delta(const SceneData* sd, int light) {
     return type == LIGHT_POINT || type == LIGHT_SPOT;
 }
 
-// Solid-angle density of light vertex v (or emitting surface) emitting along w (unit).
-inline float light_pdf_dir(const SceneData* sd, const PathVertex* v, float3 w) {
+// The area of emitter `light` (its head h) at `time`: a moving triangle's, disk's or sphere's then.
+inline float bdpt_light_area(const SceneData* sd, int light, const LightHead* h, float time) {
+#ifdef SCENE_MOTION
+    if (h->flags & PRIM_FLAG_MOVING) {
+        if (h->type == LIGHT_TRIANGLE || h->type == LIGHT_DISK)
+            return light_moving_area(sd, light, h->type == LIGHT_DISK, time, 1);
+        if (h->type == LIGHT_SPHERE) {
+            const float r = light_moving_sphere(sd, light, time, 1).w;
+            return 4.0f * PI_F * r * r;
+        }
+    }
+#endif
+    return h->area;
+}
+
+// A point or spot light's (position, cos_outer), (axis, cos_inner) and intensity at `time`: a keyed one's then.
+inline void bdpt_point_state(const SceneData* sd, int light, const LightHead* h, float time, float4* pc, float4* dc,
+                             float3* Le) {
+    *pc = sd->lights[LIGHT_REC_FLOAT4S * light + LIGHT_REC_POSITION / 4];
+    *dc = sd->lights[LIGHT_REC_FLOAT4S * light + LIGHT_REC_DIRECTION / 4];
+    *Le = h->Le;
+#ifdef SCENE_MOTION
+    if (h->flags & PRIM_FLAG_MOVING) {
+        const MovingPointLight ml = light_moving_point_light(sd, light, time, 1);
+        *pc = (float4)(ml.p, ml.cos_outer);
+        *dc = (float4)(ml.axis, ml.cos_inner);
+        *Le = ml.Le;
+    }
+#endif
+}
+
+// Solid-angle density of light vertex v (or emitting surface) emitting along w (unit), at `time`.
+inline float light_pdf_dir(const SceneData* sd, const PathVertex* v, float3 w, float time) {
     if (v->light < 0) return 0.0f;
     LightHead h = light_head(sd, v->light);
     if (h.type == LIGHT_POINT) return INV_4PI_F;
     if (h.type == LIGHT_SPOT) {
-        const float4 pc = sd->lights[LIGHT_REC_FLOAT4S * v->light + LIGHT_REC_POSITION / 4];
-        const float4 dc = sd->lights[LIGHT_REC_FLOAT4S * v->light + LIGHT_REC_DIRECTION / 4];
+        float4 pc, dc;
+        float3 Le;
+        bdpt_point_state(sd, v->light, &h, time, &pc, &dc, &Le);
         return dot(dc.xyz, w) > pc.w ? 1.0f / (TWO_PI_F * (1.0f - pc.w)) : 0.0f;
     }
     float c = dot(v->ng, w);
@@ -164,28 +211,29 @@ inline float light_pdf_dir(const SceneData* sd, const PathVertex* v, float3 w) {
 }
 
 // Area density at `next` of light vertex v emitting toward it (pbrt's PdfLight).
-inline float light_pdf_area(const SceneData* sd, const PathVertex* v, const PathVertex* next) {
+inline float light_pdf_area(const SceneData* sd, const PathVertex* v, const PathVertex* next, float time) {
     float3 w = next->p - v->p;
     float d2 = dot(w, w);
     if (!(d2 > 0.0f)) return 0.0f;
-    float pdf = light_pdf_dir(sd, v, w * rsqrt(d2)) / d2;
+    float pdf = light_pdf_dir(sd, v, w * rsqrt(d2), time) / d2;
     if (next->on_surface) pdf *= fabs(dot(next->ng, w)) * rsqrt(d2);
     return pdf;
 }
 
 // Area density of choosing v's point as a light subpath's start (pbrt's PdfLightOrigin):
-// pmf / area on an emitter; 0 for point lights (a delta position).
-inline float light_origin_pdf(const SceneData* sd, const PathVertex* v) {
+// pmf / area on an emitter (its area at `time`); 0 for point lights (a delta position).
+inline float light_origin_pdf(const SceneData* sd, const PathVertex* v, float time) {
     if (v->light < 0) return 0.0f;
     LightHead h = light_head(sd, v->light);
     if (!LIGHT_IS_AREA(h.type)) return 0.0f;
-    return h.area > 0.0f ? h.pmf / h.area : 0.0f;
+    const float area = bdpt_light_area(sd, v->light, &h, time);
+    return area > 0.0f ? h.pmf / area : 0.0f;
 }
 
 // Area density at `next` of sampling it from v, which was reached from `prev` (pbrt's Vertex::Pdf).
 inline float vertex_pdf(const SceneData* sd, const Camera* cam, const PathVertex* v, const PathVertex* prev,
-                        const PathVertex* next) {
-    if (v->kind == VERTEX_LIGHT) return light_pdf_area(sd, v, next);
+                        const PathVertex* next, float time) {
+    if (v->kind == VERTEX_LIGHT) return light_pdf_area(sd, v, next, time);
     float3 wn = next->p - v->p;
     if (!(dot(wn, wn) > 0.0f)) return 0.0f;
     wn = normalize(wn);
@@ -204,14 +252,24 @@ inline float vertex_pdf(const SceneData* sd, const Camera* cam, const PathVertex
     return convert_density(v, pdf, next);
 }
 
-// A uniform point on the area of emitter `light` (triangle, disk or sphere) and its emitting normal.
-inline void light_area_point(const SceneData* sd, int light, const LightHead* h, float2 u, float3* p, float3* n) {
+// A uniform point on the area of emitter `light` (triangle, disk or sphere) at `time` and its emitting normal.
+inline void light_area_point(const SceneData* sd, int light, const LightHead* h, float2 u, float time, float3* p, float3* n) {
+#ifdef SCENE_MOTION
+    if ((h->flags & PRIM_FLAG_MOVING) && (h->type == LIGHT_TRIANGLE || h->type == LIGHT_DISK)) {
+        float area;
+        light_moving_point(sd, light, h->type == LIGHT_DISK, time, 1, u, p, n, &area);
+        return;
+    }
+#endif
     if (h->type == LIGHT_TRIANGLE) {
         light_triangle_point(sd, light, h->index, u, p, n);
     } else if (h->type == LIGHT_DISK) {
         light_disk_point(sd, light, h->index, u, p, n);
     } else {
         float4 sph = light_sphere(sd, light, h->index);
+#ifdef SCENE_MOTION
+        if (h->flags & PRIM_FLAG_MOVING) sph = light_moving_sphere(sd, light, time, 1);
+#endif
         *n = square_to_uniform_sphere(u);
         *p = sph.xyz + sph.w * *n;
         if (h->flags & PRIM_FLAG_FLIPPED) *n = -*n;
@@ -220,8 +278,8 @@ inline void light_area_point(const SceneData* sd, int light, const LightHead* h,
 
 // The start of a light subpath: y_0 and the first ray; *beta the throughput of y_1
 // (Le cos / (pmf p_A p_omega)), *pdf_dir the direction's solid-angle density.
-inline int light_subpath_start(const SceneData* sd, float u_sel, float2 u_pos, float2 u_dir, PathVertex* y0, Ray* ray,
-                               float3* beta, float* pdf_dir) {
+inline int light_subpath_start(const SceneData* sd, float u_sel, float2 u_pos, float2 u_dir, float time, PathVertex* y0,
+                               Ray* ray, float3* beta, float* pdf_dir) {
     if (sd->n_lights == 0) return 0;
     int light = light_select(sd, u_sel);
     LightHead h = light_head(sd, light);
@@ -235,17 +293,18 @@ inline int light_subpath_start(const SceneData* sd, float u_sel, float2 u_pos, f
     y0->pdf_rev = 0.0f;
     float3 d;
     if (h.type == LIGHT_POINT || h.type == LIGHT_SPOT) {
-        float4 pc = sd->lights[LIGHT_REC_FLOAT4S * light + LIGHT_REC_POSITION / 4];   // position, cos_outer
+        float4 pc, dc;   // position, cos_outer; axis, cos_inner (at the time)
+        float3 Le;
+        bdpt_point_state(sd, light, &h, time, &pc, &dc, &Le);
+        y0->beta = Le;
         y0->p = pc.xyz;
         y0->ng = y0->ns = (float3)(0.0f, 0.0f, 1.0f);
         y0->on_surface = 0;
         y0->pdf_fwd = h.pmf;   // the position is a delta: only the choice counts
-        float3 Le = h.Le;
         if (h.type == LIGHT_POINT) {
             d = square_to_uniform_sphere(u_dir);
             *pdf_dir = INV_4PI_F;
         } else {
-            float4 dc = sd->lights[LIGHT_REC_FLOAT4S * light + LIGHT_REC_DIRECTION / 4];  // axis, cos_inner
             float3 t, b;
             onb_from_normal(dc.xyz, &t, &b);
             float3 w = square_to_uniform_cone(u_dir, pc.w);
@@ -257,11 +316,11 @@ inline int light_subpath_start(const SceneData* sd, float u_sel, float2 u_pos, f
         ray->o = y0->p;
     } else if (LIGHT_IS_AREA(h.type)) {
         float3 p, n;
-        light_area_point(sd, light, &h, u_pos, &p, &n);
+        light_area_point(sd, light, &h, u_pos, time, &p, &n);
         y0->p = p;
         y0->ng = y0->ns = n;
         y0->on_surface = 1;
-        y0->pdf_fwd = h.pmf / h.area;
+        y0->pdf_fwd = h.pmf / bdpt_light_area(sd, light, &h, time);
         float3 side = n;
         float sides = 1.0f;
         if (h.flags & PRIM_FLAG_EMIT_TWO_SIDED) {
@@ -287,13 +346,16 @@ inline int light_subpath_start(const SceneData* sd, float u_sel, float2 u_pos, f
 // A BSDF-sampled walk from path[0] along `ray`: fills path[1..] (at most max_vertices in
 // all) and returns the vertex count. importance: a light subpath (adjoint BSDFs).
 inline int random_walk(const SceneGeometry* geo, SceneData* sd, Ray ray, float3 beta, float pdf_dir, PathVertex* path,
-                       int max_vertices, int importance, Sampler* smp, uint dim0) {
+                       int max_vertices, int importance, Sampler* smp, uint dim0, float time) {
     int n = 1;
     float pdf_fwd = pdf_dir;
     while (n < max_vertices) {
         Hit hit;
-        if (!scene_intersect(geo, &ray, &hit)) break;
+        if (!bvh_closest_at(geo->nodes, geo->prims, geo->root, ray.o, ray.d, ray.tmax, time, &hit)) break;
         Surface s = surface_at(sd, &ray, &hit);
+#ifdef SCENE_MOTION
+        surface_at_time(sd, &s, hit.prim, time);  // a moving triangle's normals at the time
+#endif
         PathVertex* v = &path[n];
         PathVertex* prev = &path[n - 1];
         v->kind = VERTEX_SURFACE;
@@ -347,21 +409,21 @@ inline int random_walk(const SceneGeometry* geo, SceneData* sd, Ray ray, float3 
     return n;
 }
 
-// Whether the segment between points a (normal na) and b (normal nb; 0: a point) is unblocked.
-inline int segment_visible(const SceneGeometry* geo, float3 a, float3 na, float3 b, float3 nb) {
+// Whether the segment between points a (normal na) and b (normal nb; 0: a point) is unblocked at `time`.
+inline int segment_visible(const SceneGeometry* geo, float3 a, float3 na, float3 b, float3 nb, float time) {
     float3 w = b - a;
     Ray r;
     r.o = offset_origin(a, na, w);
     float3 target = dot(nb, nb) > 0.0f ? offset_origin(b, nb, -w) : b;
     r.d = target - r.o;
     r.tmax = 1.0f - 1.0e-4f;
-    return !scene_occluded(geo, &r);
+    return !bvh_occluded_at(geo->nodes, geo->prims, geo->root, r.o, r.d, r.tmax, time);
 }
 
 // The MIS weight (power heuristic) of strategy (s, t); `sampled`: the vertex that replaces
 // y_0 (s = 1) or z_0 (t = 1). pbrt-v3's MISWeight, on copies of the densities.
 inline float mis_weight(const SceneData* sd, const Camera* cam, const PathVertex* camera, const PathVertex* light,
-                        const PathVertex* sampled, int s, int t) {
+                        const PathVertex* sampled, int s, int t, float time) {
     if (s + t == 2) return 1.0f;
     float cf[BDPT_CAMERA_VERTICES], cr[BDPT_CAMERA_VERTICES];
     int cd[BDPT_CAMERA_VERTICES];
@@ -378,10 +440,10 @@ inline float mis_weight(const SceneData* sd, const Camera* cam, const PathVertex
     // The connection's ends are connectible: not delta for this strategy.
     if (pt) cd[t - 1] = 0;
     if (qs) ld[s - 1] = 0;
-    if (pt) cr[t - 1] = s > 0 ? vertex_pdf(sd, cam, qs, qs_minus, pt) : light_origin_pdf(sd, pt);
-    if (pt_minus) cr[t - 2] = s > 0 ? vertex_pdf(sd, cam, pt, qs, pt_minus) : light_pdf_area(sd, pt, pt_minus);
-    if (qs) lr[s - 1] = vertex_pdf(sd, cam, pt, pt_minus, qs);
-    if (qs_minus) lr[s - 2] = vertex_pdf(sd, cam, qs, pt, qs_minus);
+    if (pt) cr[t - 1] = s > 0 ? vertex_pdf(sd, cam, qs, qs_minus, pt, time) : light_origin_pdf(sd, pt, time);
+    if (pt_minus) cr[t - 2] = s > 0 ? vertex_pdf(sd, cam, pt, qs, pt_minus, time) : light_pdf_area(sd, pt, pt_minus, time);
+    if (qs) lr[s - 1] = vertex_pdf(sd, cam, pt, pt_minus, qs, time);
+    if (qs_minus) lr[s - 2] = vertex_pdf(sd, cam, qs, pt, qs_minus, time);
     float sum = 0.0f, ri = 1.0f;
     for (int i = t - 1; i > 0; --i) {
         ri *= remap0(cr[i]) / remap0(cf[i]);
@@ -400,7 +462,7 @@ inline float mis_weight(const SceneData* sd, const Camera* cam, const PathVertex
 // Next-event estimation at camera vertex pt (from prev): a light point, its vertex in
 // *lv; returns the unoccluded contribution before the camera throughput.
 inline float3 connect_to_light(const SceneGeometry* geo, const SceneData* sd, const PathVertex* pt, const PathVertex* prev,
-                               float u_sel, float2 u, PathVertex* lv) {
+                               float u_sel, float2 u, float time, PathVertex* lv) {
     if (sd->n_lights == 0 || pt->delta) return (float3)(0.0f);
     int light = light_select(sd, u_sel);
     LightHead h = light_head(sd, light);
@@ -416,7 +478,8 @@ inline float3 connect_to_light(const SceneGeometry* geo, const SceneData* sd, co
     float conv;   // |cos at the light| / (d^2 pmf p_A): the solid-angle density's inverse
     float3 wi;
     if (h.type == LIGHT_POINT || h.type == LIGHT_SPOT) {
-        float4 pc = sd->lights[LIGHT_REC_FLOAT4S * light + LIGHT_REC_POSITION / 4];
+        float4 pc, dc;   // at the time
+        bdpt_point_state(sd, light, &h, time, &pc, &dc, &Le);
         lv->p = pc.xyz;
         lv->ng = lv->ns = (float3)(0.0f);
         lv->on_surface = 0;
@@ -425,18 +488,15 @@ inline float3 connect_to_light(const SceneGeometry* geo, const SceneData* sd, co
         float d2 = dot(w, w);
         if (!(d2 > 0.0f)) return (float3)(0.0f);
         wi = w * rsqrt(d2);
-        if (h.type == LIGHT_SPOT) {
-            float4 dc = sd->lights[LIGHT_REC_FLOAT4S * light + LIGHT_REC_DIRECTION / 4];
-            Le *= spot_falloff(-dot(dc.xyz, wi), pc.w, dc.w);
-        }
+        if (h.type == LIGHT_SPOT) Le *= spot_falloff(-dot(dc.xyz, wi), pc.w, dc.w);
         conv = 1.0f / (d2 * h.pmf);
     } else if (LIGHT_IS_AREA(h.type)) {
         float3 p, n;
-        light_area_point(sd, light, &h, u, &p, &n);
+        light_area_point(sd, light, &h, u, time, &p, &n);
         lv->p = p;
         lv->ng = lv->ns = n;
         lv->on_surface = 1;
-        lv->pdf_fwd = h.pmf / h.area;
+        lv->pdf_fwd = h.pmf / bdpt_light_area(sd, light, &h, time);
         float3 w = p - pt->p;
         float d2 = dot(w, w);
         if (!(d2 > 0.0f)) return (float3)(0.0f);
@@ -451,7 +511,7 @@ inline float3 connect_to_light(const SceneGeometry* geo, const SceneData* sd, co
     float3 f = vertex_eval(pt, wo, wi, 0);
     float3 c = f * Le * conv;
     if (!(max3(c) > 0.0f)) return (float3)(0.0f);
-    if (!segment_visible(geo, pt->p, pt->ng, lv->p, lv->ng)) return (float3)(0.0f);
+    if (!segment_visible(geo, pt->p, pt->ng, lv->p, lv->ng, time)) return (float3)(0.0f);
     return c;
 }
 
@@ -472,6 +532,8 @@ __kernel void bdpt_trace(
     Sampler smp;
     float2 film;
     Ray ray = camera_path_ray(&cam, gid, tile_x0, tile_y0, tile_w, tile_h, sample0, film_w, seed, 0u, 1, &smp, &film);
+    // the sample's time over the shutter (a number of its own key, as the path integrator draws it)
+    const float time = uint_to_unit_float(sampler_hash(&smp, BDPT_TIME_DIM, 13u));
     for (int k = 0; k < BDPT_MAX_DEPTH; ++k) {
         out_splat[gid * BDPT_MAX_DEPTH + k] = (float4)(0.0f);
         out_splat_film[gid * BDPT_MAX_DEPTH + k] = (float2)(0.0f);
@@ -491,7 +553,7 @@ __kernel void bdpt_trace(
     camera[0].flags = 0;
     int depth_cap = min(max_depth, BDPT_MAX_DEPTH);
     int nc = random_walk(&geo, &sd, ray, (float3)(1.0f), camera_pdf_dir(&cam, ray.d), camera, depth_cap + 1, 0, &smp,
-                         BDPT_CAMERA_DIM);
+                         BDPT_CAMERA_DIM, time);
 
     int nl = 0;
     smp.dim = BDPT_LIGHT_START_DIM;
@@ -501,8 +563,8 @@ __kernel void bdpt_trace(
     Ray lray;
     float3 lbeta;
     float lpdf;
-    if (light_subpath_start(&sd, ul.x, u_pos, u_dir, &light[0], &lray, &lbeta, &lpdf))
-        nl = random_walk(&geo, &sd, lray, lbeta, lpdf, light, depth_cap, 1, &smp, BDPT_LIGHT_DIM);
+    if (light_subpath_start(&sd, ul.x, u_pos, u_dir, time, &light[0], &lray, &lbeta, &lpdf))
+        nl = random_walk(&geo, &sd, lray, lbeta, lpdf, light, depth_cap, 1, &smp, BDPT_LIGHT_DIM, time);
 
     float3 L = (float3)(0.0f);
     float coverage = nc > 1 ? 1.0f : 0.0f;
@@ -542,10 +604,10 @@ __kernel void bdpt_trace(
                 float we = 1.0f / (film_area * cos_c * cos_c * cos_c * d2);
                 float3 f = vertex_eval(qs, normalize(light[s - 2].p - qs->p), wn, 1);
                 c = qs->beta * f * we;
-                if (!(max3(c) > 0.0f) || !segment_visible(&geo, qs->p, qs->ng, cam.origin, (float3)(0.0f))) continue;
+                if (!(max3(c) > 0.0f) || !segment_visible(&geo, qs->p, qs->ng, cam.origin, (float3)(0.0f), time)) continue;
                 sampled = camera[0];
                 sampled.pdf_fwd = 1.0f;
-                float w_mis = strategy_s >= 0 ? 1.0f : mis_weight(&sd, &cam, camera, light, &sampled, s, t);
+                float w_mis = strategy_s >= 0 ? 1.0f : mis_weight(&sd, &cam, camera, light, &sampled, s, t, time);
                 c *= w_mis;
                 if (all(isfinite(c))) {
                     out_splat[gid * BDPT_MAX_DEPTH + (s - 2)] = (float4)(c, 1.0f);
@@ -558,7 +620,7 @@ __kernel void bdpt_trace(
                 smp.dim = BDPT_NEE_DIM + 4u * (uint)t;
                 float4 un = sampler_next_4x1d(&smp);
                 float2 u2 = sampler_next_2d(&smp);
-                c = pt->beta * connect_to_light(&geo, &sd, pt, &camera[t - 2], un.x, u2, &sampled);
+                c = pt->beta * connect_to_light(&geo, &sd, pt, &camera[t - 2], un.x, u2, time, &sampled);
             } else {
                 const PathVertex* qs = &light[s - 1];
                 const PathVertex* pt = &camera[t - 1];
@@ -570,10 +632,10 @@ __kernel void bdpt_trace(
                 float3 fq = vertex_eval(qs, normalize(light[s - 2].p - qs->p), wn, 1);
                 float3 fp = vertex_eval(pt, normalize(camera[t - 2].p - pt->p), -wn, 0);
                 c = qs->beta * fq * fp * pt->beta / d2;
-                if (!(max3(c) > 0.0f) || !segment_visible(&geo, qs->p, qs->ng, pt->p, pt->ng)) continue;
+                if (!(max3(c) > 0.0f) || !segment_visible(&geo, qs->p, qs->ng, pt->p, pt->ng, time)) continue;
             }
             if (!(max3(c) > 0.0f)) continue;
-            float w_mis = strategy_s >= 0 ? 1.0f : mis_weight(&sd, &cam, camera, light, &sampled, s, t);
+            float w_mis = strategy_s >= 0 ? 1.0f : mis_weight(&sd, &cam, camera, light, &sampled, s, t, time);
             L += c * w_mis;
         }
     }

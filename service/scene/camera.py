@@ -114,8 +114,8 @@ class Camera(ContractModel):
     shutter: Shutter | None = Field(
         default=None,
         description="motion blur's shutter interval, in frames relative to each frame (docs/animation.md); "
-        "while it is open the camera, moving spheres, ellipsoids, disks and triangle shapes blur (path integrator); "
-        "moving emitters are refused",
+        "while it is open the camera, moving spheres, ellipsoids, disks and triangle shapes, moving emitters and keyed "
+        "lights blur (path integrator; bdpt with a camera that holds still over the shutter); photon and volume refuse it",
     )
 
     @model_validator(mode="after")

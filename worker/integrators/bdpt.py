@@ -23,12 +23,15 @@ from service.scene.tiles import Tile
 
 from ..device import Device
 from ..film import SampleBuffers
-from .kernel_binding import camera_args, tile_args
+from .kernel_binding import camera_args, scene_build_options, tile_args
 
 if TYPE_CHECKING:
     from ..geometry import GeometryArgs
 
 BUILD_OPTIONS = ("-cl-mad-enable",)
+MOTION = "-DSCENE_MOTION"
+"""The one scene define bdpt takes (kernel_binding.scene_build_options): where a shape or an emitter moves over an
+open shutter, its subpaths at the sample's time (kernels/integrators/bdpt.cl); bdpt reads no maps."""
 
 
 class BidirectionalTracer:
@@ -42,7 +45,9 @@ class BidirectionalTracer:
         self.scene = scene
         self.integ = integ
         self.max_depth = integ.max_depth
-        program = device.program(kernels.source("integrators/bdpt.cl", f"#define BDPT_MAX_DEPTH {self.max_depth}\n"), BUILD_OPTIONS)
+        motion = tuple(o for o in scene_build_options(geometry_args, scene_args) if o == MOTION)
+        source = kernels.source("integrators/bdpt.cl", f"#define BDPT_MAX_DEPTH {self.max_depth}\n")
+        program = device.program(source, BUILD_OPTIONS + motion)
         self.kernel = cl.Kernel(program, "bdpt_trace")
         self.fixed_args = [*geometry_args, *scene_args, *camera_args(camera, scene.film, device.ctx)]
         s, t = integ.strategy if integ.strategy is not None else (-1, -1)

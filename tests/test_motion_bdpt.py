@@ -1,0 +1,84 @@
+"""Bidirectional path tracing under an open shutter (kernels/integrators/bdpt.cl: each camera sample's time, both
+subpaths and every connection at it).
+
+* A disk and a sphere lamp sliding and growing over a floor, rendered by bdpt with the shutter open, converge to the
+  average of bdpt stills over the shutter and to the path tracer's blurred image of the same scene; the frame's
+  sharp image is far off.
+* A keyed point light that flashes within the shutter (dark at the frame) and a spot whose cone widens: bdpt's blur
+  against its stills.
+* A static scene with the shutter open keeps the closed shutter's bits; tiled == untiled (to the light image's
+  summation order, as a still bdpt render).
+* A camera that moves over the shutter is refused for bdpt, naming camera.shutter, the frame and the track.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from service.scene import SceneError, validate_scene
+from tests.motion_stills import block_error
+from tests.test_motion_emitters import DISK, SPHERE, average_of_stills, over_a_floor, render_at
+from tests.test_motion_light_keys import keyed_lights
+
+
+def bdpt(d: dict) -> dict:
+    """``d`` rendered by bdpt (the same samples, depth and seed)."""
+    return {**d, "integrator": {**d["integrator"], "type": "bdpt"}}
+
+
+@pytest.mark.parametrize("shape", [DISK, SPHERE], ids=["disk", "sphere"])
+def test_a_moving_emitter_under_bdpt_is_the_average_of_stills_and_the_path_tracers_blur(shape):
+    stills = average_of_stills(bdpt(over_a_floor(shape, 16, shutter=(0.0, 0.0))))
+    blur = render_at(bdpt(over_a_floor(shape, 64)))
+    path = render_at(over_a_floor(shape, 64))
+    sharp = render_at(bdpt(over_a_floor(shape, 64, shutter=(0.0, 0.0))))
+    err, err_path, err_sharp = block_error(blur, stills, 8), block_error(blur, path, 8), block_error(sharp, stills, 8)
+    assert err < 0.2 * err_sharp, (err, err_sharp)
+    assert err_path < 0.2 * err_sharp, (err_path, err_sharp)
+    assert abs(blur[..., :3].mean() / stills[..., :3].mean() - 1) < 0.03, (blur[..., :3].mean(), stills[..., :3].mean())
+    assert abs(blur[..., :3].mean() / path[..., :3].mean() - 1) < 0.03, (blur[..., :3].mean(), path[..., :3].mean())
+
+
+@pytest.mark.parametrize("kind", ["point", "spot"])
+def test_a_keyed_light_under_bdpt_is_the_average_of_stills(kind):
+    stills = average_of_stills(bdpt(keyed_lights(kind, 16, shutter=(0.0, 0.0))))
+    blur = render_at(bdpt(keyed_lights(kind, 64)))
+    sharp = render_at(bdpt(keyed_lights(kind, 64, shutter=(0.0, 0.0))))
+    err, err_sharp = block_error(blur, stills, 8), block_error(sharp, stills, 8)
+    assert err < 0.2 * err_sharp, (err, err_sharp)
+    assert abs(blur[..., :3].mean() / stills[..., :3].mean() - 1) < 0.03, (blur[..., :3].mean(), stills[..., :3].mean())
+
+
+def test_a_static_scene_under_bdpt_keeps_its_bits_with_the_shutter_open():
+    d = bdpt(over_a_floor(DISK, 8, size=16))
+    d["animation"]["tracks"] = []
+    d["shapes"][0] = {**DISK, "transform": [{"translate": [0.2, 0, 0.7]}]}
+    closed = {**d, "camera": {**d["camera"], "shutter": {"open": 0.0, "close": 0.0}}}
+    assert np.array_equal(render_at(d), render_at(closed))
+
+
+def test_a_moving_emitter_under_bdpt_is_the_same_tiled_and_untiled():
+    """As a still bdpt render (tests/test_bdpt.py): the same samples at the same times, only the light image's
+    splats summed in another order."""
+    for whole, tiled in [
+        (over_a_floor(DISK, 4), over_a_floor(DISK, 4, tile=8)),
+        (over_a_floor(SPHERE, 4), over_a_floor(SPHERE, 4, tile=8)),
+        (keyed_lights("spot", 4), keyed_lights("spot", 4, tile=8)),
+    ]:
+        a, b = render_at(bdpt(whole)), render_at(bdpt(tiled))
+        assert a[..., :3].mean() > 0.01
+        np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-6)
+
+
+def test_a_camera_moving_over_the_shutter_is_refused_for_bdpt():
+    d = bdpt(over_a_floor(DISK, 4))
+    eye = [{"frame": 1, "value": [0, -2.2, 3.2]}, {"frame": 3, "value": [0.4, -2.2, 3.2]}]
+    d["animation"]["tracks"].append({"target": "camera.eye", "keys": eye})
+    with pytest.raises(SceneError) as e:
+        validate_scene(d)
+    want = "camera.shutter: at frame 1 the camera moves while the shutter is open (animation.tracks[1]: camera.eye)"
+    assert any(m.startswith(want) for m in e.value.messages), e.value.messages
+    validate_scene({**d, "integrator": {**d["integrator"], "type": "path"}})  # the path tracer blurs it
+    with pytest.raises(SceneError, match="camera.shutter: motion blur is rendered by the path and bdpt integrators only"):
+        validate_scene({**d, "integrator": {"type": "photon"}})
