@@ -8,7 +8,8 @@ subpaths and every connection at it).
   against its stills.
 * A static scene with the shutter open keeps the closed shutter's bits; tiled == untiled (to the light image's
   summation order, as a still bdpt render).
-* A camera that moves over the shutter is refused for bdpt, naming camera.shutter, the frame and the track.
+* A camera that moves over the shutter: the camera subpath and light tracing at its pinhole of the time, against
+  bdpt stills and the path tracer's blur; tiled == untiled. The photon integrator is refused.
 """
 
 from __future__ import annotations
@@ -71,14 +72,31 @@ def test_a_moving_emitter_under_bdpt_is_the_same_tiled_and_untiled():
         np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-6)
 
 
-def test_a_camera_moving_over_the_shutter_is_refused_for_bdpt():
-    d = bdpt(over_a_floor(DISK, 4))
-    eye = [{"frame": 1, "value": [0, -2.2, 3.2]}, {"frame": 3, "value": [0.4, -2.2, 3.2]}]
-    d["animation"]["tracks"].append({"target": "camera.eye", "keys": eye})
-    with pytest.raises(SceneError) as e:
-        validate_scene(d)
-    want = "camera.shutter: at frame 1 the camera moves while the shutter is open (animation.tracks[1]: camera.eye)"
-    assert any(m.startswith(want) for m in e.value.messages), e.value.messages
-    validate_scene({**d, "integrator": {**d["integrator"], "type": "path"}})  # the path tracer blurs it
+def panning(spp: int, shutter=(-0.5, 0.5), tile: int = 32) -> dict:
+    """`keyed_lights`' box on a floor under one still point light, the camera's eye sliding 0.8 a frame along x
+    (nothing else moving): the box's edges and shadow sweep across the film."""
+    d = keyed_lights("point", spp, shutter, tile)
+    d["lights"] = [{"type": "point", "position": [-0.7, 0.2, 0.9], "intensity": 1.0}]
+    eye = [{"frame": 1, "value": [-0.8, -2.2, 3.2]}, {"frame": 3, "value": [0.8, -2.2, 3.2]}]
+    d["animation"]["tracks"] = [{"target": "camera.eye", "keys": eye}]
+    return d
+
+
+def test_a_camera_moving_over_the_shutter_under_bdpt_is_the_path_tracers_blur():
+    """The camera subpath starts at the pinhole of the sample's time, and light tracing connects to it there
+    (kernels/integrators/bdpt.cl bdpt_camera_at)."""
+    path = render_at(panning(256))
+    blur = render_at(bdpt(panning(64)))
+    sharp = render_at(bdpt(panning(64, shutter=(0.0, 0.0))))
+    err, err_sharp = block_error(blur, path, 8), block_error(sharp, path, 8)
+    # measured: 0.00010 against the sharp frame's 0.00034; with light tracing connected to the frame's camera
+    # (the camera subpath still the time's): 0.00034
+    assert err < 0.5 * err_sharp, (err, err_sharp)
+    assert abs(blur[..., :3].mean() / path[..., :3].mean() - 1) < 0.01, (blur[..., :3].mean(), path[..., :3].mean())
+    np.testing.assert_allclose(render_at(bdpt(panning(4, tile=8))), render_at(bdpt(panning(4))), rtol=1e-5, atol=1e-6)
+
+
+def test_photon_under_an_open_shutter_is_refused():
+    d = {**over_a_floor(DISK, 4), "integrator": {"type": "photon"}}
     with pytest.raises(SceneError, match="camera.shutter: motion blur is rendered by the path and bdpt integrators only"):
-        validate_scene({**d, "integrator": {"type": "photon"}})
+        validate_scene(d)

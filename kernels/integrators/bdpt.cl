@@ -30,9 +30,12 @@
 // emitter is then (the light motion table: lights/light.cl light_moving_point) and on a
 // keyed point or spot light in its state then (light_moving_point_light), and the
 // densities of the MIS weights take the emitter's area and the spot's cone at the time
-// (bdpt_light_area, bdpt_point_state). Built without -DSCENE_MOTION (nothing moves) the
-// time only reaches the BVH, whose still records ignore it: the bits of a closed shutter.
-// The camera is the frame's: the contract refuses a camera that moves over the shutter.
+// (bdpt_light_area, bdpt_point_state). Built without -DSCENE_MOTION (no shape moves) the
+// time reaches only the BVH, whose still records ignore it, and a moving camera: a static
+// scene keeps the bits of a closed shutter.
+// A camera that moves over the shutter is the pinhole at the time (bdpt_camera_at): the
+// camera subpath starts there, and light tracing connects to it, projects onto its film
+// and takes its importance.
 //
 // Debug (tests): strategy_s >= 0 renders the one strategy (strategy_s, strategy_t),
 // unweighted: each such image alone is an unbiased estimate of the light that
@@ -46,6 +49,7 @@
 #include "scene/scene_data.cl"
 #include "lights/light.cl"
 #include "camera/camera.cl"
+#include "camera/camera_motion.cl"
 #include "sampling/sobol_owen.cl"
 
 #ifndef BDPT_MAX_DEPTH
@@ -100,6 +104,29 @@ inline float convert_density(const PathVertex* from, float pdf, const PathVertex
 inline float camera_film_area(const Camera* cam) {
     float f2 = dot(cam->forward, cam->forward);
     return 4.0f * length(cam->right) * length(cam->up) / f2;
+}
+
+// The pinhole of a camera that moves over the shutter (its keys m: camera/camera_motion.cl) at time u: the
+// look-at frame camera_primary_at forms there, right and up pre-scaled as a still pinhole's (camera/pinhole.cl).
+inline Camera bdpt_camera_at(const Camera* c, const CameraMotion* m, float u) {
+    const int segs = m->keys - 1;
+    const float x = u * (float)segs;
+    int j = min(max((int)x, 0), segs - 1);
+    const float f = x - (float)j;
+    const int r0 = CAMERA_MOTION_KEY_ROWS * j, r1 = r0 + CAMERA_MOTION_KEY_ROWS;
+    const float4 eye0 = m->rows[r0], eye1 = m->rows[r1];
+    const float3 eye = camera_motion_lerp3(eye0, eye1, f);
+    const float3 target = camera_motion_lerp3(m->rows[r0 + 1], m->rows[r1 + 1], f);
+    const float3 hint = camera_motion_lerp3(m->rows[r0 + 2], m->rows[r1 + 2], f);
+    const float3 g = normalize(target - eye);
+    const float3 right = normalize(cross(g, hint));
+    const float sy = tan(camera_motion_lerp1(eye0.w, eye1.w, f));
+    Camera out = *c;
+    out.origin = eye;
+    out.forward = g;
+    out.right = right * (sy * (c->inv_h / c->inv_w));
+    out.up = cross(right, g) * sy;
+    return out;
 }
 
 // The film position (pixels) that direction w (unit, from the camera) reaches; 0 if off the film.
@@ -529,11 +556,16 @@ __kernel void bdpt_trace(
     const SceneGeometry geo = scene_geometry(GEOMETRY_PARAMS_ARGS);
     SceneData sd = scene_data(SCENE_DATA_PARAMS_ARGS);
     Camera cam = CAMERA_OF_PARAMS();
+    const CameraMotion cam_motion = CAMERA_MOTION_OF_PARAMS();
     Sampler smp;
     float2 film;
     Ray ray = camera_path_ray(&cam, gid, tile_x0, tile_y0, tile_w, tile_h, sample0, film_w, seed, 0u, 1, &smp, &film);
     // the sample's time over the shutter (a number of its own key, as the path integrator draws it)
     const float time = uint_to_unit_float(sampler_hash(&smp, BDPT_TIME_DIM, 13u));
+    if (cam_motion.keys > 0) {  // the camera at the sample's time: its primary ray as the path tracer's, its pinhole
+        ray.d = camera_primary_at(&cam, &cam_motion, film, time, &smp, &ray.o);
+        cam = bdpt_camera_at(&cam, &cam_motion, time);
+    }
     for (int k = 0; k < BDPT_MAX_DEPTH; ++k) {
         out_splat[gid * BDPT_MAX_DEPTH + k] = (float4)(0.0f);
         out_splat_film[gid * BDPT_MAX_DEPTH + k] = (float2)(0.0f);

@@ -748,34 +748,8 @@ def emission_problem(scene: Scene, targets: list[Target], frames: Sequence[int])
     return None
 
 
-def camera_motion_problem(scene: Scene, targets: list[Target], frames: Sequence[int]) -> str | None:
-    """Why bdpt cannot draw a frame's open shutter, or None: its light tracing connects light vertices to the
-    frame's one pinhole (kernels/integrators/bdpt.cl), so a camera track that changes while some frame's shutter
-    is open is refused, naming the track and the first such frame (probed as `emission_problem` probes)."""
-    from .shutter_keys import PROBE_INTERVALS
-
-    animation, shutter = scene.animation, scene.camera.shutter
-    assert animation is not None and shutter is not None
-    u = np.linspace(0.0, 1.0, PROBE_INTERVALS + 1)
-    ks = np.asarray(frames, np.float64)
-    ts = ((ks[:, None] + shutter.open) + u[None, :] * (shutter.close - shutter.open)).ravel()
-    for i, (track, target) in enumerate(zip(animation.tracks, targets, strict=True)):
-        if target.owner != ("camera",):
-            continue
-        v = track_array(track, ts).reshape(len(ks), len(u), -1)
-        moves = np.any(v != v[:, :1], axis=(1, 2))
-        if moves.any():
-            return (
-                f"camera.shutter: at frame {int(ks[np.argmax(moves)])} the camera moves while the shutter is open "
-                f"(animation.tracks[{i}]: {track.target}); bdpt draws motion blur with a still camera (its light "
-                "tracing connects to the frame's one pinhole): key the camera outside the shutter, or use integrator.type path"
-            )
-    return None
-
-
 def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]:
-    """What motion blur cannot render yet: the path and bdpt integrators draw it (bdpt with a still camera over each
-    shutter: `camera_motion_problem`); the camera's keys over each frame's
+    """What motion blur cannot render yet: the path and bdpt integrators draw it; the camera's keys over each frame's
     shutter, exactly those the worker renders between (`shutter_keys.camera_keys`), must be valid cameras whose
     chords pass through no degenerate one (refused by camera.shutter, naming the frame); of the shapes that move
     while the shutter is open, spheres and ellipsoids, disks and triangle shapes (meshes, rectangles, quads, boxes,
@@ -806,10 +780,6 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     unblurred = emission_problem(scene, targets, frames)
     if unblurred:
         return [unblurred]
-    if scene.integrator.type == "bdpt":
-        moving_camera = camera_motion_problem(scene, targets, frames)
-        if moving_camera:
-            return [moving_camera]
     # every track once at all the shutters' ends (`scenes_at_times`), each end's objects validated
     ends = np.array([[f + shutter.open, f + shutter.close] for f in frames], np.float64).ravel()
     scenes = scenes_at_times(scene, ends, limits, arrays=True)
