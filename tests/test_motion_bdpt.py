@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from farm_fixtures import api_farm  # noqa: F401
 
 from service.scene import SceneError, validate_scene
 from tests.motion_stills import block_error
@@ -100,3 +101,15 @@ def test_photon_under_an_open_shutter_is_refused():
     d = {**over_a_floor(DISK, 4), "integrator": {"type": "photon"}}
     with pytest.raises(SceneError, match="camera.shutter: motion blur is rendered by the path and bdpt integrators only"):
         validate_scene(d)
+
+
+def test_bdpt_under_an_open_shutter_is_accepted_over_http_and_photon_is_a_422(api_farm):  # noqa: F811
+    import httpx
+
+    with httpx.Client(base_url=api_farm.url, timeout=30) as http:
+        r = http.post("/v1/jobs", json=bdpt(over_a_floor(DISK, 4)))
+        assert r.status_code == 201, r.text
+        r = http.post("/v1/jobs", json={**over_a_floor(DISK, 4), "integrator": {"type": "photon"}})
+    assert r.status_code == 422, r.text
+    want = "camera.shutter: motion blur is rendered by the path and bdpt integrators only (integrator.type is photon)"
+    assert any(e.startswith(want) for e in r.json()["errors"]), r.json()
