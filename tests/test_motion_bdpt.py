@@ -6,10 +6,12 @@ subpaths and every connection at it).
   sharp image is far off.
 * A keyed point light that flashes within the shutter (dark at the frame) and a spot whose cone widens: bdpt's blur
   against its stills.
+* A box sliding and turning (moving triangles) under bdpt against the path tracer's blur.
 * A static scene with the shutter open keeps the closed shutter's bits; tiled == untiled (to the light image's
   summation order, as a still bdpt render).
 * A camera that moves over the shutter: the camera subpath and light tracing at its pinhole of the time, against
-  bdpt stills and the path tracer's blur; tiled == untiled. The photon integrator is refused.
+  bdpt stills and the path tracer's blur; tiled == untiled. The photon integrator is refused (also over HTTP, where
+  a bdpt job with the shutter open is accepted).
 """
 
 from __future__ import annotations
@@ -50,6 +52,22 @@ def test_a_keyed_light_under_bdpt_is_the_average_of_stills(kind):
     err, err_sharp = block_error(blur, stills, 8), block_error(sharp, stills, 8)
     assert err < 0.2 * err_sharp, (err, err_sharp)
     assert abs(blur[..., :3].mean() / stills[..., :3].mean() - 1) < 0.03, (blur[..., :3].mean(), stills[..., :3].mean())
+
+
+def test_a_moving_box_under_bdpt_is_the_path_tracers_blur():
+    """A box sliding and turning (moving triangles: their segment records and normals at the time) under a point
+    light, without test_motion_blur_mesh's environment light (bdpt refuses it)."""
+    from tests.test_motion_blur_mesh import box_moving, render
+
+    def lit(d: dict) -> dict:
+        return {**d, "lights": [x for x in d["lights"] if x["type"] == "point"]}
+
+    path = render(lit(box_moving(256)))
+    blur = render(bdpt(lit(box_moving(64))))
+    sharp = render(bdpt(lit(box_moving(64, shutter=(0.0, 0.0)))))
+    err, err_sharp = block_error(blur, path, 8), block_error(sharp, path, 8)
+    assert err < 0.2 * err_sharp, (err, err_sharp)  # measured: 0.00012 against 0.0034
+    assert abs(blur[..., :3].mean() / path[..., :3].mean() - 1) < 0.02, (blur[..., :3].mean(), path[..., :3].mean())
 
 
 def test_a_static_scene_under_bdpt_keeps_its_bits_with_the_shutter_open():
