@@ -756,13 +756,13 @@ def emission_problem(scene: Scene, targets: list[Target], frames: Sequence[int])
 
 
 def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]:
-    """What motion blur cannot render yet: only the path integrator draws it; the camera's keys over each frame's
+    """What motion blur cannot render yet: the path and bdpt integrators draw it; the camera's keys over each frame's
     shutter, exactly those the worker renders between (`shutter_keys.camera_keys`), must be valid cameras whose
     chords pass through no degenerate one (refused by camera.shutter, naming the frame); of the shapes that move
     while the shutter is open, spheres and ellipsoids, disks and triangle shapes (meshes, rectangles, quads, boxes,
     tessellated shapes), emitting ones too (next-event estimation samples them at the sample's time:
     worker/light_motion.py); each end's objects valid (an emitting ellipsoid is refused there by the sphere's
-    own model, naming the track and the frame). The photon, bdpt and volume integrators start light paths at a
+    own model, naming the track and the frame). The photon and volume integrators start light paths at a
     light point without a time: an open shutter with them is refused by camera.shutter. An emitting shape's or
     the environment's keyed radiance is blurred as its mean over the shutter (`shutter_mean_radiance`), refused by
     its track where the shape also moves over the shutter (`emission_problem`); the point, spot and directional
@@ -771,8 +771,10 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
 
     if not shutter_open(scene):
         return []
-    if scene.integrator.type != "path":
-        return [f"camera.shutter: motion blur is rendered by the path integrator only (integrator.type is {scene.integrator.type})"]
+    if scene.integrator.type not in ("path", "bdpt"):
+        return [
+            f"camera.shutter: motion blur is rendered by the path and bdpt integrators only (integrator.type is {scene.integrator.type})"
+        ]
     animation = scene.animation
     if animation is None or not animation.tracks:
         return []
