@@ -98,3 +98,24 @@ def test_no_store_no_files(device):
     dev.program(KERNEL, options)
     _join_stores()
     assert not path.exists()
+
+
+def test_a_cut_short_changed_or_moved_file_never_reaches_pocl(device, tmp_path):
+    """PoCL reads past the end of a truncated binary (a segmentation fault, not an error): a stored
+    file cut short, with one byte changed, or copied under another program's key is refused by
+    its own header (load says None, the file is deleted) before PoCL sees it."""
+    store = ProgramBinaries(tmp_path / "bins")
+    options = ("-DCUT_SHORT_TEST",)
+    _fresh(device, store).program(KERNEL, options)
+    _join_stores()
+    path = store.path(program_key(device, KERNEL, options))
+    whole = path.read_bytes()
+    assert store.load(device, KERNEL, options) is not None
+    flipped = bytearray(whole)
+    flipped[len(whole) // 2] ^= 0x40
+    other = ("-DCUT_SHORT_OTHER",)
+    for data, opts in ((whole[: len(whole) // 2], options), (whole[:200], options), (bytes(flipped), options), (whole, other)):
+        target = store.path(program_key(device, KERNEL, opts))
+        target.write_bytes(data)
+        assert store.load(device, KERNEL, opts) is None
+        assert not target.exists()

@@ -12,9 +12,12 @@ code: the images are bit-identical (tests/test_program_binaries.py).
 A binary is filed under a hash of everything that makes it: the program's text (the
 includes expanded: `kernels.source`), its build options, the platform's and device's names
 and versions, and this machine's CPU (model and feature flags: a binary is machine code,
-and a cache folder can be shared between machines). A binary that does not build (a
-truncated file, a changed PoCL) is deleted and the program is built from source, as without
-this store; so is one whose file cannot be read.
+and a cache folder can be shared between machines). A file holds its key and a SHA-256 of the
+binary ahead of it (`_framed`): PoCL takes a truncated binary's header at its word and reads past
+the end (a segmentation fault, not an error), so a file cut short by a full disk or a killed
+copy, changed on disk, or filed under another key never reaches PoCL. A file that fails that
+check or does not build (a changed PoCL) is deleted and the program is built from source, as
+without this store; so is one whose file cannot be read.
 
 Storing costs PoCL ~1-2 s once per program text and options (it compiles the program's
 generic work-group functions for the binary), so it runs on a thread of its own
@@ -43,7 +46,9 @@ STORE_THREAD = "clfarm-program-store"
 # kept beside PoCL's own cache entries (two-letter folders): `beside_pocl_cache`
 FOLDER = "clfarm-programs"
 # what a binary's key starts with: a format change makes earlier binaries unused
-KEY_VERSION = b"clfarm-program-binary-1\0"
+KEY_VERSION = b"clfarm-program-binary-2\0"
+# what a stored file starts with, before its key (32 bytes) and its binary's SHA-256 (32 bytes)
+MAGIC = b"clfarm-program\0\0"
 
 
 @cache
@@ -58,6 +63,20 @@ def _machine() -> bytes:
         import platform
 
         return f"{platform.machine()} {platform.processor()}".encode()
+
+
+def _framed(key: str, binary: bytes) -> bytes:
+    """The file stored for ``binary`` under ``key``: `MAGIC`, the key, the binary's SHA-256, the binary."""
+    return MAGIC + bytes.fromhex(key) + hashlib.sha256(binary).digest() + binary
+
+
+def _unframed(key: str, data: bytes) -> bytes | None:
+    """The binary a stored file holds, or None where it is not whole, not this key's or not ours."""
+    head = len(MAGIC) + 64
+    if len(data) <= head or not data.startswith(MAGIC) or data[len(MAGIC) : len(MAGIC) + 32] != bytes.fromhex(key):
+        return None
+    binary = data[head:]
+    return binary if hashlib.sha256(binary).digest() == data[len(MAGIC) + 32 : head] else None
 
 
 def program_key(device: Device, text: str, options: tuple[str, ...]) -> str:
@@ -93,12 +112,15 @@ class ProgramBinaries:
         build: that file is deleted)."""
         import pyopencl as cl
 
-        path = self.path(program_key(device, text, options))
+        key = program_key(device, text, options)
+        path = self.path(key)
         try:
-            binary = path.read_bytes()
+            binary = _unframed(key, path.read_bytes())
         except OSError:
             return None
         try:
+            if binary is None:
+                raise ValueError("not a whole binary of this program")
             return cl.Program(device.ctx, [device.device], [binary]).build(options=list(options))
         except (cl.Error, RuntimeError, ValueError):
             with contextlib.suppress(OSError):
@@ -120,4 +142,4 @@ class ProgramBinaries:
         with contextlib.suppress(cl.Error, RuntimeError, OSError, ValueError):
             binaries = program.get_info(cl.program_info.BINARIES)
             if len(binaries) == 1 and len(binaries[0]):
-                write_atomic(self.path(key), bytes(binaries[0]), durable=False)
+                write_atomic(self.path(key), _framed(key, bytes(binaries[0])), durable=False)
