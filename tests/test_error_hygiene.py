@@ -110,3 +110,23 @@ def test_a_signed_in_browser_opens_the_docs_with_its_session_cookie(token_farm):
 def test_without_tokens_the_contract_is_open(http):
     assert "/v1/jobs" in http.get("/openapi.json").json()["paths"]
     assert http.get("/docs").status_code == 200 and http.get("/redoc").status_code == 200
+
+
+def test_a_batch_upload_that_is_not_an_exr_names_no_temporary_file(api_farm, http):
+    """A batch answers 200 with each refused tile's reason, which went around the error handlers' redaction:
+    an empty or unreadable tile's detail named the temporary file in the storage directory."""
+    job = http.post("/v1/jobs", json=tiny_scene(), params={"priority": 100}).json()
+    queue = Queue.from_settings(api_farm.settings, connect(api_farm.redis_url))
+    try:  # (the module's other jobs are queued too: claimed and left)
+        while (task := queue.claim("hygiene-batcher")[0]) is not None and task.job != job["id"]:
+            pass
+    finally:
+        queue.r.close()
+    assert task is not None and task.job == job["id"]
+    for body in (b"", b"this is not an OpenEXR file" * 8):
+        params = {"tiles": str(task.tile), "fences": task.fence, "sizes": str(len(body)), "worker": "hygiene-batcher"}
+        r = http.put(f"/v1/jobs/{task.job}/tile-batch", params=params, content=body)
+        assert r.status_code == 200, r.text
+        (outcome,) = r.json()["results"]
+        assert (outcome["status"], outcome["error"]) == ("refused", 422) and outcome["detail"].startswith("body: not a tile result EXR")
+        assert_names_no_server_path(r.text, api_farm)

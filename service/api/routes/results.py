@@ -21,6 +21,8 @@ tile's checks and store (docs/farm-overhead.md).
 
 from __future__ import annotations
 
+from functools import cache
+
 from fastapi import APIRouter, Depends, Path, Query, Request, Response
 from fastapi.responses import FileResponse
 from pydantic import BaseModel, Field
@@ -32,6 +34,7 @@ from ...scene.tiles import splat_region
 from ...users import User
 from ..deps import ApiError, Farm, current_user, error_responses, get_farm, require_client, require_worker
 from ..http_caching import RESULT, REVALIDATE, etag_of
+from ..redaction import Redactor
 from ..uploads import fence_is_current, fence_query, read_body
 from .frames import sequence_preview
 from .jobs import JobPath, _job_or_404
@@ -204,7 +207,7 @@ def _store_batch(farm: Farm, job_id: str, worker: str, entries: list[tuple[int, 
         try:
             result = _check_and_store(farm, job_id, tile, fence, worker, data, known)
         except ApiError as e:
-            outcomes[i] = BatchTileOutcome(tile=tile, status="refused", error=e.status, detail=e.detail)
+            outcomes[i] = _refused(farm, tile, e)
             continue
         if result is None:
             outcomes[i] = BatchTileOutcome(tile=tile, status="duplicate")
@@ -217,12 +220,23 @@ def _store_batch(farm: Farm, job_id: str, worker: str, entries: list[tuple[int, 
         try:
             _refuse_unless_completed(job_id, tile, fence, status)
         except ApiError as e:
-            outcomes[i] = BatchTileOutcome(tile=tile, status="refused", error=e.status, detail=e.detail)
+            outcomes[i] = _refused(farm, tile, e)
             continue
         outcomes[i] = BatchTileOutcome(tile=tile, status=status, done=done, total=total)
         accepted.append((tile, result, status))
     _accumulate(farm, job_id, accepted)
     return BatchUploadOutcome(results=[o for o in outcomes if o is not None])
+
+
+@cache
+def _redactor(storage_root: str) -> Redactor:
+    return Redactor(storage_root)
+
+
+def _refused(farm: Farm, tile: int, e: ApiError) -> BatchTileOutcome:
+    """A batch's tile refused with what its own upload's error body would say: the server's paths taken out (an
+    error body goes through the app's handlers, which redact it; a batch answers 200 with each tile's reason)."""
+    return BatchTileOutcome(tile=tile, status="refused", error=e.status, detail=_redactor(str(farm.storage.root))(e.detail))
 
 
 def _store_tile(farm: Farm, job_id: str, tile: int, fence: str, worker: str, data: bytes) -> UploadOutcome:
