@@ -3481,11 +3481,14 @@ components:
         emission:
           anyOf:
           - items:
+              maximum: 1.0e+20
+              minimum: 0
               type: number
             maxItems: 3
             minItems: 3
             type: array
-          - minimum: 0
+          - maximum: 1.0e+20
+            minimum: 0
             type: number
           - additionalProperties: false
             properties:
@@ -3732,11 +3735,14 @@ components:
         emission:
           anyOf:
           - items:
+              maximum: 1.0e+20
+              minimum: 0
               type: number
             maxItems: 3
             minItems: 3
             type: array
-          - minimum: 0
+          - maximum: 1.0e+20
+            minimum: 0
             type: number
           - additionalProperties: false
             properties:
@@ -4113,11 +4119,14 @@ components:
         emission:
           anyOf:
           - items:
+              maximum: 1.0e+20
+              minimum: 0
               type: number
             maxItems: 3
             minItems: 3
             type: array
-          - minimum: 0
+          - maximum: 1.0e+20
+            minimum: 0
             type: number
           - additionalProperties: false
             properties:
@@ -4769,11 +4778,14 @@ components:
         emission:
           anyOf:
           - items:
+              maximum: 1.0e+20
+              minimum: 0
               type: number
             maxItems: 3
             minItems: 3
             type: array
-          - minimum: 0
+          - maximum: 1.0e+20
+            minimum: 0
             type: number
           - additionalProperties: false
             properties:
@@ -5177,11 +5189,14 @@ components:
         irradiance:
           anyOf:
           - items:
+              maximum: 1.0e+20
+              minimum: 0
               type: number
             maxItems: 3
             minItems: 3
             type: array
-          - minimum: 0
+          - maximum: 1.0e+20
+            minimum: 0
             type: number
           - additionalProperties: false
             properties:
@@ -5268,11 +5283,14 @@ components:
         emission:
           anyOf:
           - items:
+              maximum: 1.0e+20
+              minimum: 0
               type: number
             maxItems: 3
             minItems: 3
             type: array
-          - minimum: 0
+          - maximum: 1.0e+20
+            minimum: 0
             type: number
           - additionalProperties: false
             properties:
@@ -5398,11 +5416,14 @@ components:
         radiance:
           anyOf:
           - items:
+              maximum: 1.0e+20
+              minimum: 0
               type: number
             maxItems: 3
             minItems: 3
             type: array
-          - minimum: 0
+          - maximum: 1.0e+20
+            minimum: 0
             type: number
           - additionalProperties: false
             properties:
@@ -5958,11 +5979,14 @@ components:
         emission:
           anyOf:
           - items:
+              maximum: 1.0e+20
+              minimum: 0
               type: number
             maxItems: 3
             minItems: 3
             type: array
-          - minimum: 0
+          - maximum: 1.0e+20
+            minimum: 0
             type: number
           - additionalProperties: false
             properties:
@@ -6835,11 +6859,14 @@ components:
         intensity:
           anyOf:
           - items:
+              maximum: 1.0e+20
+              minimum: 0
               type: number
             maxItems: 3
             minItems: 3
             type: array
-          - minimum: 0
+          - maximum: 1.0e+20
+            minimum: 0
             type: number
           - additionalProperties: false
             properties:
@@ -6940,11 +6967,14 @@ components:
         emission:
           anyOf:
           - items:
+              maximum: 1.0e+20
+              minimum: 0
               type: number
             maxItems: 3
             minItems: 3
             type: array
-          - minimum: 0
+          - maximum: 1.0e+20
+            minimum: 0
             type: number
           - additionalProperties: false
             properties:
@@ -7114,11 +7144,14 @@ components:
         emission:
           anyOf:
           - items:
+              maximum: 1.0e+20
+              minimum: 0
               type: number
             maxItems: 3
             minItems: 3
             type: array
-          - minimum: 0
+          - maximum: 1.0e+20
+            minimum: 0
             type: number
           - additionalProperties: false
             properties:
@@ -8032,11 +8065,14 @@ components:
         emission:
           anyOf:
           - items:
+              maximum: 1.0e+20
+              minimum: 0
               type: number
             maxItems: 3
             minItems: 3
             type: array
-          - minimum: 0
+          - maximum: 1.0e+20
+            minimum: 0
             type: number
           - additionalProperties: false
             properties:
@@ -8195,11 +8231,14 @@ components:
         intensity:
           anyOf:
           - items:
+              maximum: 1.0e+20
+              minimum: 0
               type: number
             maxItems: 3
             minItems: 3
             type: array
-          - minimum: 0
+          - maximum: 1.0e+20
+            minimum: 0
             type: number
           - additionalProperties: false
             properties:
@@ -8313,11 +8352,14 @@ components:
         emission:
           anyOf:
           - items:
+              maximum: 1.0e+20
+              minimum: 0
               type: number
             maxItems: 3
             minItems: 3
             type: array
-          - minimum: 0
+          - maximum: 1.0e+20
+            minimum: 0
             type: number
           - additionalProperties: false
             properties:

@@ -103,3 +103,25 @@ def test_a_light_on_a_curved_track_gets_its_own_steps():
     chord = render_at(on_a_quarter_circle(64, steps=2))  # the one chord of K = 2 cuts the arc
     err, err_chord = block_error(blur, stills, 8), block_error(chord, stills, 8)  # measured: 0.0003, 0.0075
     assert err < 0.2 * err_chord, (err, err_chord)
+
+
+def test_an_emission_past_float32s_reach_is_refused_naming_the_field():
+    """A light keyed (or set) to 1e308 under an open shutter: it became inf in the float32 light records, the
+    light-selection table's probabilities NaN (the light silently gone from the image), and a moving light beside
+    a static 1e308 one crashed compile_scene (OverflowError). Now each is a SceneError naming the field; 1e20, the
+    most an emission may be, compiles to finite records."""
+    from service.scene.errors import SceneError
+
+    keyed = keyed_lights("point", 1)
+    keyed["animation"]["tracks"] = [ramp("lights[1].intensity", [1.0] * 3, [1e308] * 3)]
+    with pytest.raises(SceneError, match=r"animation\.tracks\[0\].*lights\[1\]\.intensity\[0\]: .* the most an emission may be"):
+        validate_scene(keyed)
+    static = keyed_lights("point", 1)
+    static["lights"][0]["intensity"] = [1e308] * 3
+    with pytest.raises(SceneError, match=r"lights\[0\]\.intensity\[0\]: 1e\+308 is more than"):
+        validate_scene(static)
+    static["lights"][0]["intensity"] = [1e20] * 3
+    static["animation"]["tracks"] = [ramp("lights[1].position", [0.6, 0.3, 0.6], [0.6, 0.5, 0.6])]
+    cs = compile_scene(scene_at(validate_scene(static), FRAME))
+    pmf = cs.lights[:, 0, 3]
+    assert np.isfinite(cs.lights).all() and abs(float(pmf.sum()) - 1.0) < 1e-5 and pmf[0] > 0.99

@@ -120,8 +120,8 @@ _SPECTRUM_SCHEMA = {
 }
 _EMISSION_SCHEMA = {
     "anyOf": [
-        _RGB_SCHEMA,
-        {"type": "number", "minimum": 0},
+        {**_RGB_SCHEMA, "items": {"type": "number", "minimum": 0, "maximum": 1e20}},
+        {"type": "number", "minimum": 0, "maximum": 1e20},
         {
             "type": "object",
             "properties": {"blackbody": {"type": "number"}, "scale": {"type": "number", "minimum": 0}},
@@ -160,7 +160,22 @@ def _unit_interval(value: tuple[float, ...]) -> tuple[float, ...]:
     return value
 
 
-Emission = Annotated[RGB, BeforeValidator(spectral_emission), WithJsonSchema(_EMISSION_SCHEMA)]
+# The most an emission's component may be. The kernels carry radiance times throughput over a squared distance in
+# float32 (at most ~3.4e38) and the light-selection table sums the lights' powers: a light of 1e308 became inf
+# there (the table's probabilities NaN: the light dropped from the image) and crashed the step choice of a moving
+# light (an int of inf). 1e20 leaves float32 ~1e18 of headroom, far above any physical light (the sun's radiance
+# is ~2e7 W·m⁻²·sr⁻¹ per channel).
+MAX_EMISSION = 1e20
+
+
+def _bounded_emission(value: tuple[float, ...]) -> tuple[float, ...]:
+    for i, c in enumerate(value):
+        if c > MAX_EMISSION:
+            raise ValueError(f"[{i}]: {c:.6g} is more than {MAX_EMISSION:.0e}, the most an emission may be")
+    return value
+
+
+Emission = Annotated[RGB, AfterValidator(_bounded_emission), BeforeValidator(spectral_emission), WithJsonSchema(_EMISSION_SCHEMA)]
 """An emitted radiance or intensity: linear RGB (each component >= 0; one number: grey), or a spectrum
 converted to RGB when the scene is read: ``{"blackbody": kelvin, "scale": luminance}`` or
 ``{"spectrum": [[nm, value], ...], "scale": s}`` (`service.scene.spectra`; docs/surfaces.md)."""
