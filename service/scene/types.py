@@ -176,7 +176,7 @@ def _bounded_emission(value: tuple[float, ...]) -> tuple[float, ...]:
 
 
 Emission = Annotated[RGB, AfterValidator(_bounded_emission), BeforeValidator(spectral_emission), WithJsonSchema(_EMISSION_SCHEMA)]
-"""An emitted radiance or intensity: linear RGB (each component >= 0; one number: grey), or a spectrum
+"""An emitted radiance or intensity: linear RGB (each component >= 0 and at most 1e20; one number: grey), or a spectrum
 converted to RGB when the scene is read: ``{"blackbody": kelvin, "scale": luminance}`` or
 ``{"spectrum": [[nm, value], ...], "scale": s}`` (`service.scene.spectra`; docs/surfaces.md)."""
 
