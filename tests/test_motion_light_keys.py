@@ -107,9 +107,9 @@ def test_a_light_on_a_curved_track_gets_its_own_steps():
 
 def test_an_emission_past_float32s_reach_is_refused_naming_the_field():
     """A light keyed (or set) to 1e308 under an open shutter: it became inf in the float32 light records, the
-    light-selection table's probabilities NaN (the light silently gone from the image), and a moving light beside
-    a static 1e308 one crashed compile_scene (OverflowError). Now each is a SceneError naming the field; 1e20, the
-    most an emission may be, compiles to finite records."""
+    light-selection table's probabilities NaN (the light silently gone from the image), and a light of 1e308 that
+    moves under the shutter crashed compile_scene's step choice (OverflowError). Now each is a SceneError naming
+    the field; 1e20, the most an emission may be, beside a moving light compiles to finite records."""
     from service.scene.errors import SceneError
 
     keyed = keyed_lights("point", 1)
