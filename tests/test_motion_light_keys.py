@@ -158,3 +158,25 @@ def test_the_lights_states_at_all_times_at_once_are_each_lights_own():
     states = light_states(scene, u, lights)
     assert np.array_equal(states, _state_of_each_light(scene, u, lights))
     np.testing.assert_array_equal(states[8, 2, 1, :3], [-1.0, 0.0, 0.0])  # the target on the position: the frame's (-0.1 away)
+
+
+def test_an_emission_past_float32s_reach_is_refused_naming_the_field():
+    """A light keyed (or set) to 1e308 under an open shutter: it became inf in the float32 light records, the
+    light-selection table's probabilities NaN (the light silently gone from the image), and a light of 1e308 that
+    moves under the shutter crashed compile_scene's step choice (OverflowError). Now each is a SceneError naming
+    the field; 1e20, the most an emission may be, beside a moving light compiles to finite records."""
+    from service.scene.errors import SceneError
+
+    keyed = keyed_lights("point", 1)
+    keyed["animation"]["tracks"] = [ramp("lights[1].intensity", [1.0] * 3, [1e308] * 3)]
+    with pytest.raises(SceneError, match=r"animation\.tracks\[0\].*lights\[1\]\.intensity\[0\]: .* the most an emission may be"):
+        validate_scene(keyed)
+    static = keyed_lights("point", 1)
+    static["lights"][0]["intensity"] = [1e308] * 3
+    with pytest.raises(SceneError, match=r"lights\[0\]\.intensity\[0\]: 1e\+308 is more than"):
+        validate_scene(static)
+    static["lights"][0]["intensity"] = [1e20] * 3
+    static["animation"]["tracks"] = [ramp("lights[1].position", [0.6, 0.3, 0.6], [0.6, 0.5, 0.6])]
+    cs = compile_scene(scene_at(validate_scene(static), FRAME))
+    pmf = cs.lights[:, 0, 3]
+    assert np.isfinite(cs.lights).all() and abs(float(pmf.sum()) - 1.0) < 1e-5 and pmf[0] > 0.99
