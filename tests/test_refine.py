@@ -5,6 +5,7 @@ real farm (redis-server, uvicorn, worker processes), with a worker killed by -9 
 from __future__ import annotations
 
 import os
+import re
 import signal
 
 import numpy as np
@@ -55,7 +56,6 @@ def test_refine_on_the_farm_with_a_worker_killed_mid_refine(farm_factory, tmp_pa
     add = slow_spp(1.5)  # two 16x16 tiles of ~1.5 s each in the refine: caught mid-render
     scene = tiny_scene(32, 16, 16, spp=4, seed=5)
     farm = farm_factory(workers=1, lease=1.5)
-    victim = farm.wait_workers(1)[0]["id"]
     farm.add_worker()
     farm.wait_workers(2)
     jid = farm.client.submit(scene)["id"]
@@ -64,9 +64,12 @@ def test_refine_on_the_farm_with_a_worker_killed_mid_refine(farm_factory, tmp_pa
 
     job = farm.client.refine(jid, add)
     assert job["state"] == "running" and job["spp"] == 4 + add and job["first_sample"] == 4 and job["refines"] == 1
-    tile = wait_rendering(farm, jid, worker=victim)
-    os.kill(farm.workers[0].pid, signal.SIGKILL)
-    farm.workers[0].wait()
+    # the worker that renders first is the victim (with claims of several tiles, either may hold both tiles)
+    tile = wait_rendering(farm, jid)
+    victim = tile["worker"]
+    process = farm.workers[int(re.search(r"-local(\d+)-", victim).group(1))]
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
     job = farm.wait_job(jid, timeout=90)
     assert job["state"] == "done", job
     assert job["tiles"][tile["index"]]["worker"] != victim

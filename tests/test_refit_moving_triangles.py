@@ -30,6 +30,9 @@ def shutter_sequence(frames: int = 4) -> dict:
     moved out to frames 0 and frames + 1, so that every frame's shutter sees the same steady motion (a shutter
     past the last key would see a kink there, and its own number of steps: another topology)."""
     d = moving_mesh_sequence(frames=frames)
+    # (the sphere's centre track goes: a shape's geometry other than its transform changing under an open shutter
+    # is refused, timeline._shape_fields_in_shutter; the moving triangles are what this tests)
+    d["animation"]["tracks"] = [t for t in d["animation"]["tracks"] if t["target"] != "shapes[0].center"]
     d["camera"]["shutter"] = {"open": -0.25, "close": 0.25, "steps": 3}
     keys = d["animation"]["tracks"][0]["keys"]
     keys[0]["frame"], keys[-1]["frame"] = 0, frames + 1
