@@ -12,6 +12,8 @@ ones that misbehave as the environment says:
   long to finish before that would: it stops as a real one does at its next pass;
 * ``FAULTY_TILE_SLEEP``: seconds every tile sleeps before its real render (a floor
   on how long a tile takes, whatever the machine's speed);
+* ``FAULTY_TILE_GATE``: a path every tile waits for (until it exists, or the render is told to
+  stop) before its real render: a test opens the gate once what it waits for has happened;
 * ``FAULTY_UPLOAD_SLEEP``: seconds every tile upload (or batch of tiles) waits after the API answered,
   before the worker hears it (the window in which a renew meets a finished task);
 * ``FAULTY_PHOTONS``: photon tasks (pass * photon_tasks + chunk) that raise;
@@ -35,6 +37,7 @@ _photons = os.environ.get("FAULTY_PHOTONS", "")
 _photon_sleep = float(os.environ.get("FAULTY_PHOTON_SLEEP", "0"))
 _block = os.environ.get("FAULTY_BLOCK_TILES", "")
 _tile_sleep = float(os.environ.get("FAULTY_TILE_SLEEP", "0"))
+_gate = os.environ.get("FAULTY_TILE_GATE", "")
 _upload_sleep = float(os.environ.get("FAULTY_UPLOAD_SLEEP", "0"))
 _real_upload = api_client.ApiClient.upload_tile
 _real_upload_batch = api_client.ApiClient.upload_tiles
@@ -61,6 +64,8 @@ def _faulty(self, tile, should_stop=None, on_pass=None, samples=None):
         raise RuntimeError(f"injected fault in tile {tile.index}")
     if _tile_sleep:
         time.sleep(_tile_sleep)
+    while _gate and not os.path.exists(_gate) and not (should_stop and should_stop()):
+        time.sleep(0.01)
     return _real(self, tile, should_stop, on_pass, samples)
 
 

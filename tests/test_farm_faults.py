@@ -236,15 +236,23 @@ def test_failing_tiles_fail_the_job_with_error_and_log_then_retry_completes(leas
     assert_same_image(tmp_path / "out.exr", render_in_process(scene))
 
 
-def test_a_worker_failing_three_tiles_is_blocklisted_and_the_job_still_completes(lease2):
+def test_a_worker_failing_three_tiles_is_blocklisted_and_the_job_still_completes(lease2, tmp_path):
+    # The healthy worker's tiles wait at a gate until the faulty one is blocklisted: else it may
+    # render the whole job (a claimed batch of tiles at a time) before the faulty one has prepared
+    # its scene and failed three, as it did on a loaded machine.
     farm = lease2
+    gate = tmp_path / "gate"
     farm.add_worker(module="faulty_worker", FAULTY_TILES="all", CLFARM_WORKER_ID="faulty", **FAULTY_ENV)
-    farm.wait_workers(1)
-    farm.add_worker(CLFARM_WORKER_ID="healthy")
+    farm.add_worker(module="faulty_worker", FAULTY_TILES="", FAULTY_TILE_GATE=str(gate), CLFARM_WORKER_ID="healthy", **FAULTY_ENV)
     farm.wait_workers(2)
     jid = farm.client.submit(tiny_scene(width=64, height=64, spp=64))["id"]
+    deadline = time.monotonic() + 60
+    while not (job := farm.client.job(jid))["blocklist"] and job["state"] not in ("done", "failed"):
+        assert time.monotonic() < deadline, f"the faulty worker was not blocklisted: {job['counts']}"
+        time.sleep(0.05)
+    gate.touch()
     job = farm.wait_job(jid, timeout=90)
-    assert job["state"] == "done", job
+    assert job["state"] == "done", (job["error"], job["log"])
     assert job["blocklist"] == ["faulty"]
     assert all(t["worker"] == "healthy" for t in job["tiles"])
     assert sum(t["attempts"] for t in job["tiles"]) == 16 + 3, "three failed starts, then one good one per tile"

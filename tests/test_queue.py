@@ -150,6 +150,45 @@ def test_a_worker_failing_three_tiles_is_blocklisted_for_the_job(queue):
     assert done == 4 and queue.get_job("block0").state == "assembling"
 
 
+def test_a_tile_failed_only_by_the_worker_it_blocklists_goes_to_another_worker(queue):
+    # The faulty worker meets the same tile on each of its claims (its peer holds the others,
+    # as after a claimed batch): the failure that blocklists it must not fail that tile, which
+    # failed nowhere else; the healthy worker renders it.
+    queue.submit("block2", priority=50, tiles=2, fields=FIELDS)
+    with heartbeating(queue, "bad", "good"):
+        held, _ = queue.claim("good")
+        statuses = []
+        for _ in range(3):
+            task, _ = queue.claim("bad")
+            assert task.tile == 1 - held.tile
+            statuses.append(queue.fail("bad", task, "driver crash", []))
+        assert statuses == ["requeued"] * 3
+        job = queue.get_job("block2")
+        assert job.blocklist == ["bad"] and job.state == "running"
+        assert job.tiles[task.tile].attempts == 3 and job.tiles[task.tile].state == "queued"
+        assert queue.claim("bad")[0] is None
+        again, _ = queue.claim("good")
+        assert again.tile == task.tile and again.attempt == 4
+        for t in (held, again):
+            queue.complete(t.job, t.tile, t.fence, "good", 0.1)
+    assert queue.get_job("block2").state == "assembling"
+
+
+def test_a_tile_failed_on_two_workers_fails_at_its_attempt_limit_though_one_is_blocklisted(redis_server):
+    q = Queue(connect(redis_server.url), lease_seconds=0.3, max_attempts=2, blocklist_failures=2)
+    q.submit("block3", priority=50, tiles=2, fields=FIELDS)
+    with heartbeating(q, "w1", "w2", "w3"):
+        assert q.fail("w2", q.claim("w2")[0], "boom", []) == "requeued"  # tile 0
+        assert q.fail("w1", q.claim("w1")[0], "boom", []) == "requeued"  # tile 1
+        assert q.claim("w1")[0].tile == 0  # held
+        last, _ = q.claim("w2")
+        assert last.tile == 1 and q.fail("w2", last, "boom", []) == "failed"  # w2's second: blocklisted
+    job = q.get_job("block3")
+    assert job.blocklist == ["w2"] and job.state == "failed"
+    assert job.error.startswith("tile 1 failed after 2 attempts"), "tile 1 failed on w1 too: the tile's fault"
+    q.r.close()
+
+
 def test_every_live_worker_blocklisted_fails_the_job(queue):
     alive(queue, "only")
     queue.submit("block1", priority=50, tiles=4, fields=FIELDS)

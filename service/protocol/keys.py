@@ -7,7 +7,8 @@ Keys (prefix ``p``, default ``clfarm``)::
     p:job:<id>                 HASH job fields, counts n_<tile state> (photon_n_<state>), <state>_at
                                times, stage, label:<kind>, after:<kind>, deps:<kind>
     p:job:<id>:tiles           HASH per tile N: s:N state, a:N attempts, f:N fence,
-                               t:N ticket, w:N worker, e:N error, ts:N/te:N times,
+                               t:N ticket, w:N worker, e:N error, fw:N the worker all its
+                               failures were on ("*": two or more), ts:N/te:N times,
                                sec:N seconds, p:N progress, x:N/xs:N entry id/stream
     p:job:<id>:photons         HASH the same per photon task N (pass * photon_chunks + chunk)
     p:job:<id>:events          STREAM of job events (SSE)

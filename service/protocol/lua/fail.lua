@@ -19,6 +19,10 @@ drop_entry(sk, id)
 redis.call('HINCRBY', P .. ':stats', 'failures:' .. kind, 1)  -- farm_metrics
 local attempts = tonumber(redis.call('HGET', tk, 'a:' .. n) or '1')
 redis.call('HSET', tk, 'e:' .. n, err)
+-- fw: the one worker every failure of this task was on ('*' once it failed on two).
+local only_on = redis.call('HGET', tk, 'fw:' .. n)
+if only_on == false or only_on == worker then only_on = worker else only_on = '*' end
+redis.call('HSET', tk, 'fw:' .. n, only_on)
 local tagged = {}
 for _, line in ipairs(lines) do table.insert(tagged, '[' .. worker .. ' ' .. name .. '] ' .. line) end
 table.insert(tagged, '[' .. worker .. ' ' .. name .. '] error: ' .. err)
@@ -34,22 +38,27 @@ if redis.call('HINCRBY', jk .. ':workerfails', worker, 1) >= bl_after then
     emit(jid, 'blocklisted', {worker = worker})
   end
 end
-if attempts >= max_attempts then
+-- Whether a live worker not blocklisted for the job is left to take the task.
+local function anyone_left()
+  for _, w in ipairs(redis.call('ZRANGEBYSCORE', P .. ':workers', NOW - lease_ms, '+inf')) do
+    if redis.call('SISMEMBER', jk .. ':blocklist', w) == 0 then return true end
+  end
+  return false
+end
+-- A task that failed only on the worker this failure blocklists is charged to the worker, not to
+-- the task: while another worker is left, it goes to that one even with its attempts spent. (A
+-- faulty worker whose healthy peer holds every other tile of the job, a claimed batch of them,
+-- takes the one tile it failed again and again: that tile has not failed anywhere else.)
+if attempts >= max_attempts and not (blocked and only_on == worker and anyone_left()) then
   fail_task(jid, kind, n, name .. ' failed after ' .. attempts .. ' attempts: ' .. err)
   return 'failed'
 end
-if blocked then
-  local anyone = false
-  for _, w in ipairs(redis.call('ZRANGEBYSCORE', P .. ':workers', NOW - lease_ms, '+inf')) do
-    if redis.call('SISMEMBER', jk .. ':blocklist', w) == 0 then anyone = true end
-  end
-  if not anyone then
-    -- The task whose failure ends the job failed (it keeps its own error).
-    task_state(jid, kind, n, 'failed')
-    redis.call('HSET', tk, 'te:' .. n, NOW)
-    fail_job(jid, 'every live worker is blocklisted for this job; last error (' .. name .. '): ' .. err)
-    return 'failed'
-  end
+if blocked and not anyone_left() then
+  -- The task whose failure ends the job failed (it keeps its own error).
+  task_state(jid, kind, n, 'failed')
+  redis.call('HSET', tk, 'te:' .. n, NOW)
+  fail_job(jid, 'every live worker is blocklisted for this job; last error (' .. name .. '): ' .. err)
+  return 'failed'
 end
 enqueue(jid, kind, n, ensure_band(redis.call('HGET', jk, 'priority')))
 ring()

@@ -17,7 +17,7 @@ local tk = tkey(jid, 'tile')
 local total = total_of(jid, 'tile')
 for n = 0, total - 1 do
   redis.call('HSET', tk, 'a:' .. n, 0)
-  redis.call('HDEL', tk, 'e:' .. n, 'te:' .. n, 'sec:' .. n)
+  redis.call('HDEL', tk, 'e:' .. n, 'te:' .. n, 'sec:' .. n, 'fw:' .. n)
   enqueue(jid, 'tile', n, sk)
 end
 redis.call('HSET', jk, 'stage', redis.call('HGET', jk, 'label:tile') or 'tiles')

@@ -14,7 +14,7 @@ for _, kind in ipairs(KINDS) do
   for n = 0, total_of(jid, kind) - 1 do
     if redis.call('HGET', tk, 's:' .. n) ~= 'done' then
       redis.call('HSET', tk, 'a:' .. n, 0)
-      redis.call('HDEL', tk, 'e:' .. n)
+      redis.call('HDEL', tk, 'e:' .. n, 'fw:' .. n)
       if waits > 0 then
         task_state(jid, kind, n, 'waiting')
       else

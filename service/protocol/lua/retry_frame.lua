@@ -22,7 +22,7 @@ local count = 0
 for m = i * ft, i * ft + ft - 1 do
   if whole or redis.call('HGET', tk, 's:' .. m) ~= 'done' then
     redis.call('HSET', tk, 'a:' .. m, 0)
-    redis.call('HDEL', tk, 'e:' .. m)
+    redis.call('HDEL', tk, 'e:' .. m, 'fw:' .. m)
     enqueue(jid, 'tile', m, sk)
     count = count + 1
   end
