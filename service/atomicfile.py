@@ -106,6 +106,31 @@ def write_atomic(target: str | os.PathLike, data: bytes, durable: bool = True) -
         raise
 
 
+def write_new(target: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``target`` under its own name where no file of that name exists yet, else as
+    `write_atomic` does (not durable): 0600 either way, and a file written twice is replaced whole.
+
+    Creating the final name saves the temporary name and the rename (half the CPU of a small
+    file's write here), at a price: a writer killed mid-write leaves a torn file under the final
+    name, which the next write of it replaces whole. Only for files whose readers learn elsewhere
+    that one is complete (a tile is read once Redis marks it done, which follows its write); a
+    file read because it exists needs `write_atomic`."""
+    target = Path(target)
+    private_dir(target.parent)
+    try:
+        fd = os.open(target, os.O_WRONLY | os.O_CREAT | os.O_EXCL, FILE_MODE)
+    except FileExistsError:  # a repeat (or a torn one): replaced whole
+        write_atomic(target, data, durable=False)
+        return
+    try:
+        os.fchmod(fd, FILE_MODE)
+        view = memoryview(data)
+        while view:
+            view = view[os.write(fd, view) :]
+    finally:
+        os.close(fd)
+
+
 def tmp_name(target: str | os.PathLike) -> Path:
     """A fresh temporary name beside ``target`` (for writers that stream into it, then rename)."""
     return _tmp_name(Path(target))

@@ -15,8 +15,10 @@ Layout under the root::
 Every write goes to a temporary file in the same folder and is then renamed
 over the target (`service.atomicfile`), so a reader (or a crash) never sees
 half a file; a tile written twice (at-least-once delivery) is replaced whole by
-identical bytes. Assets and scenes are fsync-ed first; tiles are not (see
-`put_tile`). The root and every folder under it are 0700, every file 0600:
+identical bytes. The one exception is a tile's first write, which creates its
+final name directly: a tile file is read only once Redis marks the tile done,
+after the write (see `put_tile`). Assets and scenes are fsync-ed first; tiles
+are not. The root and every folder under it are 0700, every file 0600:
 scenes and images are only the farm's to read.
 """
 
@@ -31,7 +33,7 @@ from collections.abc import AsyncIterator, Callable
 from pathlib import Path
 from typing import TypeVar
 
-from .atomicfile import atomic_path, make_private, open_private, private_dir, tmp_name, write_atomic
+from .atomicfile import atomic_path, make_private, open_private, private_dir, tmp_name, write_atomic, write_new
 from .scene.types import SHA256
 
 T = TypeVar("T")
@@ -125,9 +127,13 @@ class Storage:
         return self.job_dir(job_id) / "tiles" / f"{int(tile)}.exr"
 
     def put_tile(self, job_id: str, tile: int, data: bytes) -> None:
+        """Store a vetted tile upload. The first write of a tile creates its final name directly
+        (`write_new`: no temporary name, no rename; a repeat replaces the file whole). A tile file
+        is read only once Redis marks the tile done, which follows the write: a torn one, left by
+        an API killed mid-write, belongs to a tile not done, and its next upload replaces it."""
         # No fsync (it was a third of an upload's cost): a tile lost to a power cut
         # is found missing at assembly and rendered again, so nothing is lost.
-        write_atomic(self.tile_path(job_id, tile), data, durable=False)
+        write_new(self.tile_path(job_id, tile), data)
 
     def put_tile_checked(self, job_id: str, tile: int, data: bytes, check: Callable[[Path], T]) -> T:
         """Store a tile upload that ``check(path)`` reads and vets first: its answer.

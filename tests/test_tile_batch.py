@@ -195,3 +195,40 @@ def test_an_api_killed_mid_batch_stores_and_completes_none_of_it_and_the_retry_a
         done = farm.wait_job(job, timeout=30)
         assert done["state"] == "done", done
         assert [(t["state"], t["worker"], t["attempts"]) for t in done["tiles"]] == [("done", "bw", 1)] * 4
+
+
+def test_a_torn_tile_file_is_never_taken_for_the_tile_and_its_next_upload_replaces_it(api_farm, tmp_path):  # noqa: F811
+    # A tile's first write creates its file under its own name (no temporary file, no rename):
+    # an API killed mid-write leaves a torn file there, of a tile not done. That file is not
+    # served as the tile, and the tile's next upload (the worker sends it again) replaces it whole.
+    raw = tiny_scene(width=32, height=16, tile=16, spp=2, name="torn")
+    scene = validate_scene(raw)
+    job = api_farm.client.submit(raw, no_cache=True)["id"]
+    queue = Queue(connect(api_farm.redis_url))
+    queue.heartbeat("tw", {"host": "test"})
+    tasks: list = []
+    while len([t for t in tasks if t.job == job]) < 2:
+        task, _, _ = queue.claim_for("tw", held=tasks)
+        assert task is not None
+        tasks.append(task)
+    torn_task, fresh_task = [t for t in tasks if t.job == job]
+    [tiles_dir] = api_farm.data.glob(f"**/jobs/{job}")
+    torn_path = tiles_dir / "tiles" / f"{torn_task.tile}.exr"
+    torn_path.parent.mkdir(parents=True, exist_ok=True)
+    exr = _tile_exr(scene, torn_task)
+    torn_path.write_bytes(exr[: len(exr) // 2])  # what the killed API wrote of it
+    url = f"{api_farm.url}/v1/jobs/{job}/tiles/{torn_task.tile}.exr"
+    assert httpx.get(url).status_code == 409, "a file of a tile not done is not the tile"
+    api = ApiClient(api_farm.url, None, tmp_path / "assets")
+    try:
+        assert api.upload_tile(job, torn_task.tile, torn_task.fence, "tw", exr, lambda: True)["status"] == "ok"
+        fresh = _tile_exr(scene, fresh_task)
+        assert api.upload_tile(job, fresh_task.tile, fresh_task.fence, "tw", fresh, lambda: True)["status"] == "finalize"
+    finally:
+        api.close()
+    assert torn_path.read_bytes() == exr
+    fresh_path = torn_path.with_name(f"{fresh_task.tile}.exr")
+    assert fresh_path.read_bytes() == fresh and (fresh_path.stat().st_mode & 0o777) == 0o600
+    assert not [p for p in torn_path.parent.iterdir() if p.name.startswith(".")], "no temporary file left"
+    got = httpx.get(url)
+    assert got.status_code == 200 and got.content == exr

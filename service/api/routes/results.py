@@ -113,7 +113,9 @@ def get_tile(job_id: str = JobPath, tile: int = TilePath, farm: Farm = Depends(g
     if tile >= job.counts.total:
         raise ApiError(404, f"tile: job {job_id} has {job.counts.total} tiles (0..{job.counts.total - 1})")
     path = farm.storage.tile_path(job_id, tile)
-    if not path.is_file():
+    # Done in Redis, not only present: a tile's first write creates its file under its own name
+    # (`Storage.put_tile`), so a file of a tile not done may be one an API killed mid-write left torn.
+    if farm.queue.task_states(job_id, "tile", [tile]) != ["done"] or not path.is_file():
         raise ApiError(409, f"tile {tile} of job {job_id} is not done yet")
     return FileResponse(path, media_type="image/x-exr", filename=f"{job_id}-{tile}.exr", headers={"Cache-Control": RESULT})
 
