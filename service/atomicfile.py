@@ -115,10 +115,13 @@ def write_new(target: str | os.PathLike, data: bytes) -> None:
     name, which the next write of it replaces whole. Only for files whose readers learn elsewhere
     that one is complete (a tile is read once Redis marks it done, which follows its write); a
     file read because it exists needs `write_atomic`."""
-    target = Path(target)
-    private_dir(target.parent)
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL
     try:
-        fd = os.open(target, os.O_WRONLY | os.O_CREAT | os.O_EXCL, FILE_MODE)
+        try:
+            fd = os.open(target, flags, FILE_MODE)
+        except FileNotFoundError:  # the folder's first file (its existence is not looked up for every one)
+            private_dir(Path(target).parent)
+            fd = os.open(target, flags, FILE_MODE)
     except FileExistsError:  # a repeat (or a torn one): replaced whole
         write_atomic(target, data, durable=False)
         return
