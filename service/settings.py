@@ -169,6 +169,12 @@ class Settings(BaseSettings):
 
     # -- farm policy ------------------------------------------------------------------
     max_attempts: int = Field(default=3, ge=1, description="starts of one tile before it fails the job")
+    enqueue_chunk: int = Field(
+        default=5_000,
+        ge=1,
+        description="tiles one Redis script enqueues at most: a submit or retry enqueues the first ones, the API the rest "
+        "in further scripts of this size (~0.1-0.2 s of Redis each at 5000; service/protocol/enqueueing.py)",
+    )
     blocklist_failures: int = Field(default=3, ge=1, description="failed tiles of one job that blocklist a worker for it")
     worker_forget_seconds: float = Field(
         default=600.0,

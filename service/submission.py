@@ -68,7 +68,9 @@ class Submitted:
 
 
 class Submission:
-    def __init__(self, settings: Settings, queue: Queue, storage: Storage):
+    def __init__(self, settings: Settings, queue: Queue, storage: Storage, on_enqueue: Callable[[str], None] | None = None):
+        """``on_enqueue(job id)``: called after a submit that left tiles to enqueue (service/protocol/enqueueing.py)."""
+        self.on_enqueue = on_enqueue
         self.settings = settings
         self.queue = queue
         self.storage = storage
@@ -133,6 +135,8 @@ class Submission:
             n_existing = existing.photon_counts.total if existing.photon_counts else 0
             result = SubmitResult(id=jid, state=existing.state, tiles=existing.counts.total, photon_tasks=n_existing, created=False)
             return Submitted(result, None)
+        if self.on_enqueue is not None and len(tiles) * len(frames) > self.queue.enqueue_chunk:
+            self.on_enqueue(jid)  # the tiles after the first chunk, in the background
         result = SubmitResult(
             id=jid, state=JobState.queued, tiles=len(tiles) * len(frames), photon_tasks=n_photon, created=True, warnings=warnings
         )

@@ -135,11 +135,19 @@ def _openapi(app: FastAPI):
 
 
 async def _recovery_loop(farm: Farm) -> None:
-    """Finish assemblies whose API instance died (their guard lapsed)."""
+    """Finish assemblies whose API instance died (their guard lapsed); continue enqueueing the tiles of
+    big jobs whose API stopped between chunks (service/api/enqueuer.py), first at start-up."""
     period = max(0.5, min(10.0, farm.settings.lease_seconds / 3))
+    try:
+        await run_in_threadpool(farm.enqueuer.recover)
+    except redis.RedisError:
+        pass  # Redis is down at start-up: the next period tries again
+    except Exception:
+        log.exception("continuing the enqueueing of big jobs failed")
     while True:
         await asyncio.sleep(period)
         try:
+            await run_in_threadpool(farm.enqueuer.recover)
             await run_in_threadpool(farm.assembler.recover)
         except redis.RedisError:
             pass  # Redis is down: try again next period

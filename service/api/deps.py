@@ -24,6 +24,7 @@ from ..settings import Settings
 from ..storage import Storage
 from ..users import ANONYMOUS, User, UserDirectory
 from .assembly import Assembler
+from .enqueuer import Enqueuer
 
 
 class ApiError(Exception):
@@ -45,11 +46,13 @@ class Farm:
     storage: Storage
     assembler: Assembler
     users: UserDirectory = field(init=False)
+    enqueuer: Enqueuer = field(init=False)  # a big job's tiles after the first chunk (service/api/enqueuer.py)
     _session_key: bytes | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         # Read here, when the app is built: a broken tokens file stops the API at start-up.
         self.users = UserDirectory.from_settings(self.settings)
+        self.enqueuer = Enqueuer(self.queue)
 
     def session_key(self) -> bytes:
         if self._session_key is None:

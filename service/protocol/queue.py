@@ -19,6 +19,7 @@ Where each concern lives (``service/protocol/``)::
     frames.py               a sequence's frames: frames × tiles as tile tasks, per-frame assembly
     render_cache_index.py   a user's done job by its render key (service.render_cache)
     refine.py               a done job's next samples (service.refine), a job's sample range
+    enqueueing.py           a big job's tiles enqueued in chunks after its submit (`Enqueueing`)
     service/events.py       `AsyncEvents`: a job's event stream read for SSE
 
 A new operation goes in the module of its concern (a new script: a ``.lua``
@@ -72,6 +73,7 @@ from .accounting import Accounting
 from .connection import MAX_BLOCK_SECONDS, SOCKET_TIMEOUT, QueueUnavailable, connect
 from .farm_metrics import FarmMetrics
 from .frames import Frames
+from .enqueueing import DEFAULT_ENQUEUE_CHUNK, Enqueueing
 from .job_control import JobControl
 from .keys import GROUP
 from .records import job_from
@@ -121,7 +123,17 @@ def _finite_seconds(name: str, value: Any) -> float:
 
 
 class Queue(
-    Accounting, WorkerRegistration, QueueStats, RenderCacheIndex, JobControl, WorkerControl, FarmMetrics, TileLogs, Frames, RefineQueue
+    Accounting,
+    WorkerRegistration,
+    QueueStats,
+    RenderCacheIndex,
+    JobControl,
+    WorkerControl,
+    FarmMetrics,
+    TileLogs,
+    Frames,
+    RefineQueue,
+    Enqueueing,
 ):
     """The farm's Redis protocol. Thread-safe (redis-py pools connections)."""
 
@@ -134,6 +146,7 @@ class Queue(
         max_attempts: int = 3,
         blocklist_failures: int = 3,
         forget_offline_seconds: float | None = None,
+        enqueue_chunk: int = DEFAULT_ENQUEUE_CHUNK,
     ):
         self.r = client
         self.prefix = prefix
@@ -143,6 +156,9 @@ class Queue(
         # Offline workers leave the registry after this long (default: ten leases).
         self.forget_ms = max(1, int(forget_offline_seconds * 1000)) if forget_offline_seconds else self.lease_ms * 10
         self.scripts = Scripts(client)
+        if enqueue_chunk < 1:
+            raise ValueError(f"enqueue_chunk: must be >= 1, not {enqueue_chunk}")
+        self.enqueue_chunk = enqueue_chunk
 
     @classmethod
     def from_settings(cls, settings, client: redis.Redis | None = None) -> Queue:
@@ -156,6 +172,7 @@ class Queue(
             max_attempts=settings.max_attempts,
             blocklist_failures=settings.blocklist_failures,
             forget_offline_seconds=settings.worker_forget_seconds,
+            enqueue_chunk=settings.enqueue_chunk,
         )
 
     # -- jobs ---------------------------------------------------------------------------
@@ -172,7 +189,9 @@ class Queue(
         """Create the job and enqueue its tasks; (job id, created). An existing client token returns its job.
 
         ``stages`` (prerequisites first) gives tasks of several kinds and their
-        dependencies; the default is one stage of ``tiles`` tiles.
+        dependencies; the default is one stage of ``tiles`` tiles. Tiles without
+        prerequisites are enqueued here up to ``enqueue_chunk``; the rest by
+        `enqueue_more` (see `Enqueueing`: `tiles_to_enqueue` says whether any are left).
         """
         if stages is None:
             stages = [Stage("tile", int(tiles or 0), "tiles")]
@@ -183,8 +202,8 @@ class Queue(
         for k, v in fields.items():
             flat += [k, v]
         spec = json.dumps([st.as_json() for st in stages])
-        status, jid = self.scripts.submit(args=[self.prefix, job_id, priority, spec, client_token or "", *flat])
-        return jid, status == "created"
+        res = self.scripts.submit(args=[self.prefix, job_id, priority, spec, client_token or "", self.enqueue_chunk, *flat])
+        return res[1], res[0] == "created"
 
     def get_job(self, job_id: str, *, tiles: bool = True) -> Job | None:
         jk = self._k("job", job_id)
@@ -230,8 +249,9 @@ class Queue(
         return self.scripts.cancel(args=[self.prefix, job_id])
 
     def retry(self, job_id: str) -> tuple[str, int]:
-        """('ok', tiles requeued), or ('missing' | the state that cannot be retried, 0)."""
-        status, n = self.scripts.retry(args=[self.prefix, job_id])
+        """('ok', tiles requeued), or ('missing' | the state that cannot be retried, 0). The first
+        ``enqueue_chunk`` tiles are enqueued now, the rest by `enqueue_more` (see `Enqueueing`)."""
+        status, n = self.scripts.retry(args=[self.prefix, job_id, self.enqueue_chunk])
         return status, int(n)
 
     def delete(self, job_id: str) -> str:

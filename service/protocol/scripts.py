@@ -25,6 +25,7 @@ from redis.commands.core import Script
 
 SCRIPT_NAMES = (
     "submit",
+    "enqueue",
     "claim",
     "renew",
     "complete",
@@ -75,6 +76,7 @@ class Scripts:
     """Every script of `SCRIPT_NAMES`, registered on one client; call one as ``scripts.claim(args=[prefix, ...])``."""
 
     submit: Script
+    enqueue: Script
     claim: Script
     renew: Script
     complete: Script

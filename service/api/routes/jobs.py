@@ -59,7 +59,7 @@ def get_submission(request: Request, farm: Farm = Depends(get_farm)) -> Submissi
     """The farm's submit use case: one per app, so its asset cache and submit lock are the farm's."""
     state = request.app.state
     if getattr(state, "submission", None) is None:
-        state.submission = Submission(farm.settings, farm.queue, farm.storage)
+        state.submission = Submission(farm.settings, farm.queue, farm.storage, on_enqueue=farm.enqueuer.kick)
     return state.submission
 
 
@@ -180,6 +180,7 @@ def retry_job(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User 
     if status != "ok":
         raise ApiError(409, f"job {job_id} is {status}; only failed or cancelled jobs can be retried")
     farm.queue.own(job_id)  # queued again: it counts against its client's limit
+    farm.enqueuer.kick(job_id)  # its tiles after the first chunk
     return _job_or_404(farm, job_id, tiles=False)
 
 

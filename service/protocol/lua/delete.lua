@@ -9,6 +9,7 @@ if not idem then
   if token then idem = P .. ':token:' .. token end
 end
 if idem and redis.call('GET', idem) == jid then redis.call('DEL', idem) end
+stop_enqueue(jid)
 purge(jid)
 redis.call('ZREM', P .. ':jobs', jid)
 redis.call('ZREM', P .. ':jobs:owner:' .. owner_of(redis.call('HGET', jk, 'owner')), jid)

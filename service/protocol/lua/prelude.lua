@@ -63,6 +63,55 @@ local function ring()
   redis.call('XADD', P .. ':doorbell', 'MAXLEN', '~', '100', '*', 'r', '1')
 end
 
+-- A job's tiles are enqueued in chunks (lua/enqueue.lua, service/protocol/enqueueing.py): the job's field
+-- 'enqueued' is the next tile index not yet looked at, and P:enqueuing lists the jobs that have one. A tile
+-- from there on is counted queued but has no state yet ('s:' absent) or, after a retry, is cancelled or
+-- failed. One chunk enqueues those of [enqueued, enqueued + chunk) in index order (frame order) and moves
+-- the field on in the same script, so a caller killed between chunks loses nothing and repeats nothing.
+local function enqueue_chunk(jid, chunk)
+  local jk, tk = jkey(jid), tkey(jid, 'tile')
+  local from = tonumber(redis.call('HGET', jk, 'enqueued') or '')
+  if not from then return 0, 0 end
+  local total = total_of(jid, 'tile')
+  local to = math.min(total, from + chunk)
+  local sk = ensure_band(redis.call('HGET', jk, 'priority'))
+  local count = 0
+  for n = from, to - 1 do
+    local s = redis.call('HGET', tk, 's:' .. n)
+    if not s then
+      redis.call('HSET', tk, 's:' .. n, 'queued')  -- counted queued already
+    elseif s == 'cancelled' or s == 'failed' then
+      redis.call('HSET', tk, 'a:' .. n, 0)
+      redis.call('HDEL', tk, 'e:' .. n)
+    end
+    if not s or s == 'cancelled' or s == 'failed' then
+      enqueue(jid, 'tile', n, sk)
+      count = count + 1
+    end
+  end
+  if to >= total then
+    redis.call('HDEL', jk, 'enqueued')
+    redis.call('ZREM', P .. ':enqueuing', jid)
+  else
+    redis.call('HSET', jk, 'enqueued', to)
+  end
+  if count > 0 then ring() end
+  return count, total - to
+end
+
+-- The tiles [0, total) of a job without prerequisites go to the chunked enqueue, the first chunk now.
+local function start_enqueue(jid, chunk)
+  redis.call('HSET', jkey(jid), 'enqueued', 0)
+  redis.call('ZADD', P .. ':enqueuing', tonumber(redis.call('HGET', jkey(jid), 'seq')), jid)
+  return enqueue_chunk(jid, chunk)
+end
+
+-- The job stops enqueueing (cancelled, failed, deleted).
+local function stop_enqueue(jid)
+  redis.call('HDEL', jkey(jid), 'enqueued')
+  redis.call('ZREM', P .. ':enqueuing', jid)
+end
+
 local function drop_entry(sk, id)
   redis.call('XACK', sk, 'workers', id)
   redis.call('XDEL', sk, id)
@@ -89,11 +138,16 @@ end
 -- One that waits in the queue for its retry after a failed attempt (it has an error) is
 -- failed; the others (never started, or cut short mid-attempt) are cancelled.
 local function abandon(jid)
+  stop_enqueue(jid)
   purge(jid)
   for _, kind in ipairs(KINDS) do
     local tk = tkey(jid, kind)
     for n = 0, total_of(jid, kind) - 1 do
       local s = redis.call('HGET', tk, 's:' .. n)
+      if not s then  -- never enqueued (counted queued): see enqueue_chunk
+        s = 'queued'
+        redis.call('HSET', tk, 's:' .. n, s)
+      end
       if s == 'queued' and redis.call('HEXISTS', tk, 'e:' .. n) == 1 then
         task_state(jid, kind, n, 'failed')
       elseif s ~= 'done' and s ~= 'failed' then

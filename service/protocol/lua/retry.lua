@@ -1,4 +1,6 @@
-local jid = ARGV[2]
+-- ARGV: P, jid, chunk (tiles enqueued now; see enqueue_chunk).
+local jid, chunk = ARGV[2], tonumber(ARGV[3])
+if not (count_arg(chunk) and chunk >= 1) then return redis.error_reply('retry: chunk must be a whole number >= 1') end
 local jk = jkey(jid)
 local state = redis.call('HGET', jk, 'state')
 if not state then return {'missing', '0'} end
@@ -11,7 +13,12 @@ local count = 0
 for _, kind in ipairs(KINDS) do
   local tk = tkey(jid, kind)
   local waits = tonumber(redis.call('HGET', jk, 'deps:' .. kind) or '0')
-  for n = 0, total_of(jid, kind) - 1 do
+  local chunked = kind == 'tile' and waits == 0 and not redis.call('HGET', jk, 'after:tile')
+  if chunked then  -- the unfinished tiles, the first chunk now and the rest by lua/enqueue.lua
+    count = count + total_of(jid, kind) - tonumber(redis.call('HGET', jk, cfield(kind, 'done')) or '0')
+    start_enqueue(jid, chunk)
+  end
+  for n = 0, chunked and -1 or total_of(jid, kind) - 1 do
     if redis.call('HGET', tk, 's:' .. n) ~= 'done' then
       redis.call('HSET', tk, 'a:' .. n, 0)
       redis.call('HDEL', tk, 'e:' .. n)
