@@ -117,8 +117,8 @@ def test_samples_per_pixel(http):
 
 
 def test_tasks_tiles_times_frames(http):
-    """A job's tasks (tiles × frames) are enqueued at once by one Redis script, which blocks the farm meanwhile: a
-    still of 4-px tiles on a 8192² film (4M tasks) or 10000 frames of 100 tiles were accepted."""
+    """A job's tasks (tiles × frames) each hold Redis memory until the job is deleted (~730 bytes once done): a
+    still of 4-px tiles on a 8192² film (4M tasks) or 10000 frames of 1000 tiles would be accepted."""
     refused(http, {**scene(), "film": {"width": 32, "height": 12, "tile_size": 4}}, 422, "film.tile_size: 24 tiles of 4 px")
     animated = {**scene(), "animation": {"start": 1, "end": 3}}  # 4 tiles a frame
     refused(http, animated, 422, "film.tile_size: 4 tiles of 16 px a frame × 3 frame(s) = 12 tasks exceed the limit max_tasks=8")
@@ -253,3 +253,13 @@ def test_jobs_queued_per_client(farm, http):
     assert http.post(f"/v1/jobs/{ids[0]}/retry").status_code == 200  # retry is not refused, but it counts
     again = submit(http)
     assert again.status_code == 429 and "has 4 queued or running jobs" in again.json()["detail"]
+
+
+def test_the_default_task_limit_takes_a_4k_shot_of_240_frames_in_32px_tiles():
+    """1.94M tasks, an ordinary shot: enqueued in chunks (service/protocol/enqueueing.py), no longer refused."""
+    from service.scene import SceneError, validate_scene
+
+    shot = {**scene(), "film": {"width": 3840, "height": 2160, "tile_size": 32}, "animation": {"start": 1, "end": 240}}
+    assert validate_scene(json.dumps(shot)).film.tile_size == 32  # 120 × 68 tiles × 240 frames = 1 958 400 tasks
+    with pytest.raises(SceneError, match="max_tasks=4000000"):  # 8192² in 4-px tiles: 4.2M
+        validate_scene(json.dumps({**scene(), "film": {"width": 8192, "height": 8192, "tile_size": 4}}))

@@ -38,10 +38,12 @@ class Limits(BaseModel):
     max_frames: int = Field(default=10_000, ge=1, description="frames of an animation's range (start to end by step)")
     max_animation_keys: int = Field(default=100_000, ge=1, description="keyframes of all an animation's tracks together")
     max_tasks: int = Field(
-        default=1_000_000,
+        default=4_000_000,
         ge=1,
-        description="tiles × frames of one job: its farm tasks, all enqueued by the submit in one Redis script "
-        "(~30 µs each: a million block the farm for ~30 s, about a tile lease)",
+        description="tiles × frames of one job: its farm tasks (a 4K shot of 240 frames in 32-px tiles is 1.94M). "
+        "The bound is Redis memory: ~400 bytes a task queued, ~730 done, kept until the job is deleted "
+        "(4M: ~2.8 GiB); the tasks are enqueued in chunks (settings.enqueue_chunk), so their number does "
+        "not block the farm, but a cancel or delete is still one Redis script over every task (~60 µs each)",
     )
     max_json_depth: int = Field(default=64, ge=8, description="levels of nested arrays and objects in a scene document")
     max_coordinate: int = Field(

@@ -108,8 +108,8 @@ class Scene(ContractModel):
 
     @model_validator(mode="after")
     def _task_count(self, info: ValidationInfo) -> Scene:
-        # Before the animation's checks (they evaluate every frame): a job is frames × tiles tasks, which the submit
-        # enqueues at once, so a 8192² film of 4-px tiles (4M tasks) or 10000 frames of 100 tiles blocked the farm.
+        # Before the animation's checks (they evaluate every frame): a job is frames × tiles tasks, each ~730 bytes of
+        # Redis once done, so a 8192² film of 4-px tiles (4.2M tasks) or 10000 frames of 1000 tiles is refused.
         limits = limits_of(info)
         x0, y0, x1, y1 = self.film.window()
         size = self.film.tile_size
