@@ -49,9 +49,10 @@ def main(tasks: int, chunk: int, done: bool) -> None:
                 if status != "more":
                     break
             queued = (_memory(q) - base) / tasks
+            median = statistics.median(chunks)
             print(
-                f"{tasks} tasks, chunk {chunk}: submit {first:.0f} ms; {len(chunks)} more chunks, median {statistics.median(chunks):.0f} ms, "
-                f"max {max(chunks):.0f} ms ({statistics.median(chunks) * 1000 / chunk:.0f} µs a task); {queued:.0f} B a task queued"
+                f"{tasks} tasks, chunk {chunk}: submit {first:.0f} ms; {len(chunks)} more chunks, median {median:.0f} ms, "
+                f"max {max(chunks):.0f} ms ({median * 1000 / chunk:.0f} µs a task); {queued:.0f} B a task queued"
             )
             if done:
                 q.heartbeat("w1", {"host": "bench"})
@@ -64,9 +65,7 @@ def main(tasks: int, chunk: int, done: bool) -> None:
             _, retry = _timed(q.retry, "big")
             _, rest = _timed(q.enqueue_all, "big")
             _, delete = _timed(q.delete, "big")
-            print(
-                f"cancel {cancel:.0f} ms, retry {retry:.0f} ms + {rest:.0f} ms in chunks, delete {delete:.0f} ms (one script each, but the chunks)"
-            )
+            print(f"cancel {cancel:.0f} ms, retry {retry:.0f} ms + {rest:.0f} ms in chunks, delete {delete:.0f} ms")
         finally:
             server.stop()
 

@@ -11,7 +11,6 @@ import time
 import pytest
 from farm_fixtures import TestFarm, start_farm, tiny_scene
 
-
 from service.protocol.queue import connect
 
 BAND = "clfarm:tasks:050"

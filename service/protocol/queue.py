@@ -71,9 +71,9 @@ import redis
 from ..jobs import Job, JobList, JobState, TileState
 from .accounting import Accounting
 from .connection import MAX_BLOCK_SECONDS, SOCKET_TIMEOUT, QueueUnavailable, connect
+from .enqueueing import DEFAULT_ENQUEUE_CHUNK, Enqueueing
 from .farm_metrics import FarmMetrics
 from .frames import Frames
-from .enqueueing import DEFAULT_ENQUEUE_CHUNK, Enqueueing
 from .job_control import JobControl
 from .keys import GROUP
 from .records import job_from
