@@ -19,7 +19,7 @@ BAND = "clfarm:tasks:050"
 @pytest.fixture(scope="module")
 def farm(tmp_path_factory):
     """One worker; the big job requires a tag it lacks, so it is never rendered."""
-    with start_farm(tmp_path_factory.mktemp("enqueue"), workers=1, enqueue_chunk=100) as farm:
+    with start_farm(tmp_path_factory.mktemp("enqueue"), workers=1, enqueue_chunk=50) as farm:
         yield farm
 
 
@@ -60,5 +60,5 @@ def test_a_job_enqueued_in_chunks_renders_to_the_end(farm: TestFarm):
     scene = tiny_scene(64, 64, tile=8, spp=1)
     scene["animation"] = {"start": 1, "end": 3}
     job = farm.wait_job(farm.client.submit(scene)["id"], timeout=120)
-    assert job["state"] == "done" and job["counts"]["done"] == 192  # 64 tiles × 3 frames, 100 a chunk
+    assert job["state"] == "done" and job["counts"]["done"] == 192  # 64 tiles × 3 frames, 50 a chunk
     assert [f["state"] for f in farm.client.frames(job["id"])["frames"]] == ["done"] * 3
