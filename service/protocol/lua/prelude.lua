@@ -82,7 +82,7 @@ local function enqueue_chunk(jid, chunk)
       redis.call('HSET', tk, 's:' .. n, 'queued')  -- counted queued already
     elseif s == 'cancelled' or s == 'failed' then
       redis.call('HSET', tk, 'a:' .. n, 0)
-      redis.call('HDEL', tk, 'e:' .. n)
+      redis.call('HDEL', tk, 'e:' .. n, 'fw:' .. n)  -- (as retry.lua: a retried tile's failures start again)
     end
     if not s or s == 'cancelled' or s == 'failed' then
       enqueue(jid, 'tile', n, sk)
