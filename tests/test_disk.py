@@ -199,7 +199,7 @@ def test_a_disk_moving_while_the_shutter_is_open_is_accepted_an_emitting_one_too
     d["integrator"] = {"type": "photon"}
     with pytest.raises(SceneError) as e:
         validate_scene(d)
-    want = "camera.shutter: motion blur is rendered by the path and bdpt integrators only"
+    want = "camera.shutter: motion blur is rendered by the path, bdpt and volume integrators only"
     assert any(want in m for m in e.value.messages), e.value.messages
     d["camera"].pop("shutter")  # a still frame of the same animation: an emitter may move from frame to frame
     validate_scene(d)

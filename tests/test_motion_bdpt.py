@@ -117,7 +117,7 @@ def test_a_camera_moving_over_the_shutter_under_bdpt_is_the_path_tracers_blur():
 
 def test_photon_under_an_open_shutter_is_refused():
     d = {**over_a_floor(DISK, 4), "integrator": {"type": "photon"}}
-    with pytest.raises(SceneError, match="camera.shutter: motion blur is rendered by the path and bdpt integrators only"):
+    with pytest.raises(SceneError, match="camera.shutter: motion blur is rendered by the path, bdpt and volume integrators only"):
         validate_scene(d)
 
 
@@ -129,5 +129,5 @@ def test_bdpt_under_an_open_shutter_is_accepted_over_http_and_photon_is_a_422(ap
         assert r.status_code == 201, r.text
         r = http.post("/v1/jobs", json={**over_a_floor(DISK, 4), "integrator": {"type": "photon"}})
     assert r.status_code == 422, r.text
-    want = "camera.shutter: motion blur is rendered by the path and bdpt integrators only (integrator.type is photon)"
+    want = "camera.shutter: motion blur is rendered by the path, bdpt and volume integrators only (integrator.type is photon)"
     assert any(e.startswith(want) for e in r.json()["errors"]), r.json()

@@ -228,7 +228,7 @@ def test_moving_rectangles_and_quads_are_accepted_emitting_ones_too(shape):
     d["integrator"] = {"type": "photon"}
     with pytest.raises(SceneError) as e:
         validate_scene(d)
-    want = "camera.shutter: motion blur is rendered by the path and bdpt integrators only"
+    want = "camera.shutter: motion blur is rendered by the path, bdpt and volume integrators only"
     assert any(want in m for m in e.value.messages), e.value.messages
 
 

@@ -12,6 +12,8 @@
 //   u, v the barycentrics of vertices 1 and 2 (triangles; 0 for spheres).
 //   On a miss returns false and leaves *hit as it was.
 // scene_occluded: whether anything is hit with 0 < t < ray->tmax.
+// scene_intersect_at / scene_occluded_at: the same at a time over an open shutter (moving
+//   shapes where they are then: geometry/bvh_traverse.cl bvh_closest_at); time 0 is the plain ones.
 // Both accept any t > 0: callers offset origins off surfaces. A ray that starts
 // on a sphere (within rounding) does not hit that sphere where it starts.
 // Empty scenes (no triangles and/or no spheres) are fine.
@@ -52,11 +54,11 @@ inline SceneGeometry scene_geometry(GEOMETRY_PARAMS) {
 
 #ifdef GEOM_ALPHA_MASKS
 // The closest hit that is not cut out, with 0 < t < tmax (a miss: false, *hit untouched).
-inline bool scene_closest_opaque(const SceneGeometry* g, float3 o, float3 d, float tmax, Hit* hit) {
+inline bool scene_closest_opaque(const SceneGeometry* g, float3 o, float3 d, float tmax, float time, Hit* hit) {
     float t0 = 0.0f;  // where this pass starts along o + t d
     for (int layer = 0; layer < ALPHA_MAX_LAYERS; ++layer) {
         Hit h;
-        if (!bvh_closest(g->nodes, g->prims, g->root, o + d * t0, d, tmax - t0, &h)) return false;
+        if (!bvh_closest_at(g->nodes, g->prims, g->root, o + d * t0, d, tmax - t0, time, &h)) return false;
         h.t += t0;
         if (!alpha_cut(g->masks, g->n_triangles, g->n_spheres, h.prim, h.u, h.v, o + d * h.t)) {
             *hit = h;
@@ -69,22 +71,26 @@ inline bool scene_closest_opaque(const SceneGeometry* g, float3 o, float3 d, flo
 }
 #endif
 
-inline bool scene_intersect(const SceneGeometry* g, const Ray* ray, Hit* hit) {
+inline bool scene_intersect_at(const SceneGeometry* g, const Ray* ray, float time, Hit* hit) {
 #ifdef GEOM_ALPHA_MASKS
-    return scene_closest_opaque(g, ray->o, ray->d, ray->tmax, hit);
+    return scene_closest_opaque(g, ray->o, ray->d, ray->tmax, time, hit);
 #else
-    return bvh_closest(g->nodes, g->prims, g->root, ray->o, ray->d, ray->tmax, hit);
+    return bvh_closest_at(g->nodes, g->prims, g->root, ray->o, ray->d, ray->tmax, time, hit);
 #endif
 }
 
-inline bool scene_occluded(const SceneGeometry* g, const Ray* ray) {
+inline bool scene_occluded_at(const SceneGeometry* g, const Ray* ray, float time) {
 #ifdef GEOM_ALPHA_MASKS
-    if (!bvh_occluded(g->nodes, g->prims, g->root, ray->o, ray->d, ray->tmax)) return false;
+    if (!bvh_occluded_at(g->nodes, g->prims, g->root, ray->o, ray->d, ray->tmax, time)) return false;
     Hit h;  // something is in the way: is it all cut out?
-    return scene_closest_opaque(g, ray->o, ray->d, ray->tmax, &h);
+    return scene_closest_opaque(g, ray->o, ray->d, ray->tmax, time, &h);
 #else
-    return bvh_occluded(g->nodes, g->prims, g->root, ray->o, ray->d, ray->tmax);
+    return bvh_occluded_at(g->nodes, g->prims, g->root, ray->o, ray->d, ray->tmax, time);
 #endif
 }
+
+inline bool scene_intersect(const SceneGeometry* g, const Ray* ray, Hit* hit) { return scene_intersect_at(g, ray, 0.0f, hit); }
+
+inline bool scene_occluded(const SceneGeometry* g, const Ray* ray) { return scene_occluded_at(g, ray, 0.0f); }
 
 #endif

@@ -25,40 +25,78 @@
 // the viewer), else the surface's; albedo = the composited unshaded colour.
 // Samples in 4^3-voxel blocks where the transfer function is 0 are skipped
 // (empty-space skipping; the image is the same, see grid_trilinear.cl).
+// Motion blur (an open camera.shutter): each camera sample has one time over the shutter, the path
+// integrator's (VOLUME_TIME_DIM = PATH_TIME_DIM: sample i of a pixel has it whatever the tile, and a
+// path render of the scene sees the same time there); the camera ray is the camera's at that time, the
+// ray and every shadow ray are traced through the BVH at it (moving shapes where they are then, a moving
+// triangle's normals then), next-event estimation samples a moving emitter where it is then and a keyed
+// point, spot or directional light in its state then, and the gradient shading's point lights are
+// theirs then. The volume itself holds still (the scene contract refuses tracks on it). Built without
+// -DSCENE_MOTION (nothing moves) the time reaches only the BVH, whose still records ignore it, and a
+// moving camera: a static scene keeps the bits of a closed shutter.
 // out_aov1.w holds the number of segments marched, skipped ones included (the film replaces the w of
 // the AOV sums by the sample count, so it is free; bench/volume.py reads it).
 #include "scene/scene_data.cl"
 #include "lights/light.cl"
 #include "camera/camera.cl"
+#include "camera/camera_motion.cl"
 #include "sampling/sobol_owen.cl"
 #include "volumes/grid_trilinear.cl"
 #include "volumes/transfer_function.cl"
 
 #define VOLUME_DEPTH_OPACITY 0.5f
 #define VOLUME_MAX_SEGMENTS 140000
+// The sampler dimension of a sample's time over the shutter: the path integrator's PATH_TIME_DIM.
+#define VOLUME_TIME_DIM 0xFFFFu
 
 typedef struct {
     float ambient, kd, ks, exponent;
     __global const float4* lights;   // per point light: (position, 0), (intensity rgb, 0)
     int n_lights;
+#ifdef SCENE_MOTION
+    const SceneData* sd;             // keyed point lights' states over the shutter
+    float time;
+#endif
 } VolumeShade;
+
+#ifdef SCENE_MOTION
+// The light record index of point light i, j the one of point light i - 1 (or -1): point lights keep the
+// scene's order among the records (worker/light_keys.py record_order), after the emitters'.
+inline int volume_next_point_record(const SceneData* sd, int j) {
+    for (++j; j < sd->n_lights; ++j)
+        if (light_head(sd, j).type == LIGHT_POINT) return j;
+    return -1;
+}
+#endif
 
 // Blinn-Phong of colour rgb at world point x with normal n (facing v, the direction to the eye).
 inline float3 volume_shade(const VolumeShade* sh, float3 rgb, float3 x, float3 n, float3 v) {
     float3 out = sh->ambient * rgb;
     int headlight = sh->n_lights == 0;
     int count = headlight ? 1 : sh->n_lights;
+#ifdef SCENE_MOTION
+    int rec = -1;
+#endif
     for (int i = 0; i < count; ++i) {
         float3 l, E;
         if (headlight) {
             l = v;
             E = (float3)(1.0f);
         } else {
-            float3 dl = sh->lights[2 * i].xyz - x;
+            float3 lp = sh->lights[2 * i].xyz, I = sh->lights[2 * i + 1].xyz;
+#ifdef SCENE_MOTION
+            rec = volume_next_point_record(sh->sd, rec);
+            if (rec >= 0 && (light_head(sh->sd, rec).flags & PRIM_FLAG_MOVING)) {  // a keyed light: its state then
+                const MovingPointLight ml = light_moving_point_light(sh->sd, rec, sh->time, 1);
+                lp = ml.p;
+                I = ml.Le;
+            }
+#endif
+            float3 dl = lp - x;
             float d2 = dot(dl, dl);
             if (d2 <= 0.0f) continue;
             l = dl * rsqrt(d2);
-            E = sh->lights[2 * i + 1].xyz / d2;
+            E = I / d2;
         }
         float nl = dot(n, l);
         if (nl <= 0.0f) continue;
@@ -164,7 +202,7 @@ inline float volume_transmittance(const VolumeMedium* vm, float3 o, float3 d, fl
 
 // Radiance leaving an opaque surface toward the eye (see the header).
 inline float3 surface_radiance(const SceneGeometry* geo, const SceneData* sd, const VolumeMedium* vm, const Ray* ray,
-                               const Surface* s, float cone_width, Sampler* smp, float3* albedo) {
+                               const Surface* s, float cone_width, float time, Sampler* smp, float3* albedo) {
     float3 wo = -ray->d;
     float3 L = surface_emission(sd, s, wo);
     Material m = material_load(sd->materials, s->material);
@@ -192,8 +230,8 @@ inline float3 surface_radiance(const SceneGeometry* geo, const SceneData* sd, co
     LightSample ls;
     float3 wi_l, f;
     Ray shadow;
-    if (nee_sample(sd, &m, s->p, ng, tt, tb, ns, wo_l, 0, 0.0f, u1d.x, u2, &ls, &wi_l, &f, &shadow.o, &shadow.d, &shadow.tmax) &&
-        !scene_occluded(geo, &shadow)) {
+    if (nee_sample(sd, &m, s->p, ng, tt, tb, ns, wo_l, 0, time, u1d.x, u2, &ls, &wi_l, &f, &shadow.o, &shadow.d, &shadow.tmax) &&
+        !scene_occluded_at(geo, &shadow, time)) {
         float dl = length(shadow.d);
         L += f * ls.Le / ls.pdf * volume_transmittance(vm, shadow.o, shadow.d / dl, shadow.tmax * dl);
     }
@@ -227,12 +265,16 @@ __kernel void volume_render(
     Ray ray = camera_path_ray(&cam, gid, tile_x0, tile_y0, tile_w, tile_h, sample0, film_w, seed, 0u, jitter, &smp, &film);
     float u_offset = jitter ? sampler_next_1d(&smp) : 0.5f;
     smp.dim = 3u;
+    // the sample's time over the shutter (a number of its own key, as the path integrator draws it)
+    const float time = uint_to_unit_float(sampler_hash(&smp, VOLUME_TIME_DIM, 13u));
+    const CameraMotion cam_motion = CAMERA_MOTION_OF_PARAMS();
+    if (cam_motion.keys > 0) ray.d = camera_primary_at(&cam, &cam_motion, film, time, &smp, &ray.o);  // the camera then
     float inv_fwd = rsqrt(dot(cam.forward, cam.forward));
     float depth_scale = dot(ray.d, cam.forward) * inv_fwd;   // distance along the ray -> depth
     float3 v = -ray.d;
 
     Hit hit;
-    int surface = scene_intersect(&geo, &ray, &hit);
+    int surface = scene_intersect_at(&geo, &ray, time, &hit);
     float t_end = surface ? hit.t : RAY_TMAX_F;
 
     VolumeMedium vm;
@@ -245,6 +287,9 @@ __kernel void volume_render(
     VolumeShade sh;
     sh.ambient = shade_params.x; sh.kd = shade_params.y; sh.ks = shade_params.z; sh.exponent = shade_params.w;
     sh.lights = vlights; sh.n_lights = n_vlights;
+#ifdef SCENE_MOTION
+    sh.sd = &sd; sh.time = time;
+#endif
 
     float3 C = (float3)(0.0f);
     float3 albedo = (float3)(0.0f);
@@ -282,12 +327,15 @@ __kernel void volume_render(
     if (surface) {
         coverage = 1.0f;
         Surface s = surface_at(&sd, &ray, &hit);
+#ifdef SCENE_MOTION
+        surface_at_time(&sd, &s, hit.prim, time);  // a moving triangle's normals at the sample's time
+#endif
         if (!depth_set) aov0 = (float4)(hit.t * depth_scale, s.ns);
         if (!terminated) {
             float3 a_s;
             // the pixel's ray cone where it meets the surface (texture level of detail)
             float cone_width = 2.0f * length(cam.up) / (float)film_h * hit.t;
-            float3 Ls = surface_radiance(&geo, &sd, &vm, &ray, &s, cone_width, &smp, &a_s);
+            float3 Ls = surface_radiance(&geo, &sd, &vm, &ray, &s, cone_width, time, &smp, &a_s);
             C += (1.0f - A) * Ls;
             albedo += (1.0f - A) * a_s;
         }

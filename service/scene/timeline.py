@@ -133,6 +133,9 @@ def resolve(scene: Scene, path: str) -> Target:
                 raise ValueError(f"{root}[{index}].material is the named material '{material}': animate materials.{material}.FIELD instead")
             owner, field = (root, index, "material"), field[len("material.") :]
     else:
+        if path == "volume" or path.startswith("volume."):
+            # the volume integrator's medium holds still, under an open shutter too (kernels/integrators/volume.cl)
+            raise ValueError(f"{path}: the volume cannot be keyed (its grid, bounds and transform hold still over the animation)")
         raise ValueError(f"{path}: a target starts with camera., shapes[i]., lights[i]. or materials.NAME.")
     if not _FIELD.match(field):
         raise ValueError(f"{path}: '{field}' is not a field name")
@@ -756,14 +759,15 @@ def emission_problem(scene: Scene, targets: list[Target], frames: Sequence[int])
 
 
 def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]:
-    """What motion blur cannot render yet: the path and bdpt integrators draw it; the camera's keys over each frame's
+    """What motion blur cannot render yet: the path, bdpt and volume integrators draw it (the volume's grid holds
+    still: a track cannot target it); the camera's keys over each frame's
     shutter, exactly those the worker renders between (`shutter_keys.camera_keys`), must be valid cameras whose
     chords pass through no degenerate one (refused by camera.shutter, naming the frame); of the shapes that move
     while the shutter is open, spheres and ellipsoids, disks and triangle shapes (meshes, rectangles, quads, boxes,
     tessellated shapes), emitting ones too (next-event estimation samples them at the sample's time:
     worker/light_motion.py); each end's objects valid (an emitting ellipsoid is refused there by the sphere's
-    own model, naming the track and the frame). The photon and volume integrators start light paths at a
-    light point without a time: an open shutter with them is refused by camera.shutter. An emitting shape's or
+    own model, naming the track and the frame). The photon integrator starts light paths at a
+    light point without a time: an open shutter with it is refused by camera.shutter. An emitting shape's or
     the environment's keyed radiance is blurred as its mean over the shutter (`shutter_mean_radiance`), refused by
     its track where the shape also moves over the shutter (`emission_problem`); the point, spot and directional
     lights' states are blurred (worker/light_keys.py); the materials are the frame's."""
@@ -771,9 +775,10 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
 
     if not shutter_open(scene):
         return []
-    if scene.integrator.type not in ("path", "bdpt"):
+    if scene.integrator.type not in ("path", "bdpt", "volume"):
         return [
-            f"camera.shutter: motion blur is rendered by the path and bdpt integrators only (integrator.type is {scene.integrator.type})"
+            "camera.shutter: motion blur is rendered by the path, bdpt and volume integrators only "
+            f"(integrator.type is {scene.integrator.type})"
         ]
     animation = scene.animation
     if animation is None or not animation.tracks:
