@@ -2,9 +2,11 @@
 integrator's PATH_TIME_DIM; the camera ray, every shadow ray and next-event estimation at it).
 
 A homogeneous medium (a constant grid) fills a slab between a floor and what moves above it:
-* a disk lamp sliding and growing (next-event estimation on a moving emitter, its shadow ray through the medium)
-  and a box sliding and turning under a point light (moving triangles, their normals at the time; seen through the
-  medium) converge to the average of volume stills over the shutter; the frame's sharp image is far off;
+* a disk lamp sliding and growing (next-event estimation on a moving emitter, its shadow ray through the medium),
+  a box sliding and turning under a point light (moving triangles, their normals at the time; seen through the
+  medium), a camera panning over the shutter, and a point light flashing within it that also lights the medium's
+  gradient shading (its keyed state at the time) converge to the average of volume stills over the shutter; the
+  frame's sharp image is far off;
 * a static scene with the shutter open keeps the closed shutter's bits; tiled == untiled;
 * the medium cannot move: a track on the volume is refused over validate_scene, naming the track's field.
 """
@@ -18,7 +20,9 @@ from service.scene import SceneError, validate_scene
 from service.scene.timeline import scene_at, scene_at_time
 from tests.motion_stills import FRAME, block_error
 from tests.test_motion_disks import q_axis
+from tests.test_motion_bdpt import panning
 from tests.test_motion_emitters import DISK, over_a_floor
+from tests.test_motion_light_keys import keyed_lights
 from worker.assets import AssetSource
 from worker.render import render_frame
 
@@ -67,14 +71,27 @@ def box_sliding(spp: int, shutter=(-0.5, 0.5)) -> dict:
     return d
 
 
-@pytest.mark.parametrize("what", ["disk lamp", "box"])
+def moving(what: str, spp: int, shutter=(-0.5, 0.5)) -> dict:
+    """The scene where ``what`` moves over the shutter (the medium does not)."""
+    if what == "disk lamp":
+        return over_a_floor(DISK, spp, shutter=shutter)
+    if what == "box":
+        return box_sliding(spp, shutter)
+    if what == "camera":
+        return panning(spp, shutter)
+    return keyed_lights("point", spp, shutter)  # a point light flashing within the shutter
+
+
+@pytest.mark.parametrize("what", ["disk lamp", "box", "camera", "keyed light, shaded medium"])
 def test_motion_in_a_medium_is_the_average_of_volume_stills(tmp_path, what):
     def scene(spp, shutter=(-0.5, 0.5)):
-        d = over_a_floor(DISK, spp, shutter=shutter) if what == "disk lamp" else box_sliding(spp, shutter)
-        return in_a_medium(d, tmp_path)
+        d = in_a_medium(moving(what, spp, shutter), tmp_path)
+        if what.endswith("shaded medium"):  # the medium's own Blinn-Phong lit by the flash in its state then
+            d["volume"] = {**d["volume"], "shading": {"ambient": 0.1}}
+        return d
 
     stills = average_of_stills(scene(16, (0.0, 0.0)), tmp_path)
-    blur = render_at(scene(128), tmp_path)
+    blur = render_at(scene(256), tmp_path)  # (block errors measured at 128 spp: 0.1-0.22 of the sharp frame's)
     sharp = render_at(scene(64, (0.0, 0.0)), tmp_path)
     err, err_sharp = block_error(blur, stills, 8), block_error(sharp, stills, 8)
     assert err < 0.2 * err_sharp, (err, err_sharp)
