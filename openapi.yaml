@@ -4395,9 +4395,9 @@ components:
           - $ref: '#/components/schemas/Shutter'
           - type: 'null'
           default: null
-          description: motion blur's shutter interval, in frames relative to each frame (docs/animation.md); while it is open
-            the camera, moving spheres, ellipsoids, disks and triangle shapes, moving emitters and keyed lights blur (path
-            and bdpt integrators); photon and volume refuse it
+          description: 'motion blur''s shutter interval, in frames relative to each frame (docs/animation.md); while it is
+            open the camera, moving spheres, ellipsoids, disks and triangle shapes, moving emitters and keyed lights blur
+            (path, bdpt and volume integrators: the volume''s grid holds still); photon refuses it'
       required:
       - eye
       - target

@@ -19,8 +19,8 @@ import pytest
 from service.scene import SceneError, validate_scene
 from service.scene.timeline import scene_at, scene_at_time
 from tests.motion_stills import FRAME, block_error
-from tests.test_motion_disks import q_axis
 from tests.test_motion_bdpt import panning
+from tests.test_motion_disks import q_axis
 from tests.test_motion_emitters import DISK, over_a_floor
 from tests.test_motion_light_keys import keyed_lights
 from worker.assets import AssetSource
@@ -60,10 +60,7 @@ def average_of_stills(d: dict, folder, n: int = 16) -> np.ndarray:
 
 def box_sliding(spp: int, shutter=(-0.5, 0.5)) -> dict:
     """A box sliding 1.2 a frame along x and turning about z above the floor, lit by a point light."""
-    keys = [
-        {"frame": f, "value": {"translate": [1.2 * (f - 2), 0, 0.3], "rotate": q_axis(40 * (f - 2), (0, 0, 1))}}
-        for f in (1, 2, 3)
-    ]
+    keys = [{"frame": f, "value": {"translate": [1.2 * (f - 2), 0, 0.3], "rotate": q_axis(40 * (f - 2), (0, 0, 1))}} for f in (1, 2, 3)]
     d = over_a_floor({"type": "box", "min": [-0.4, -0.4, -0.2], "max": [0.4, 0.4, 0.2]}, spp, shutter=shutter)
     d["shapes"][0]["material"] = {"type": "diffuse", "reflectance": [0.9, 0.3, 0.2]}
     d["animation"]["tracks"][0]["keys"] = keys
