@@ -310,6 +310,31 @@ def test_alias_table_reproduces_the_pmf():
         np.testing.assert_allclose(p, pmf / pmf.sum(), atol=1e-6)
 
 
+
+def test_alias_table_in_c_is_the_python_one_to_the_bit(monkeypatch):
+    """The compiled loop (worker/bvh/_refit.c: alias_fill) gives the Python fallback's table bit for bit,
+    so an image does not change with the extension: zeros among the weights, one huge weight, n = 1, n = 0,
+    rounding leftovers (many equal weights) and an all-zero pmf."""
+    import worker.scene_compile as compile_module
+
+    compiled = compile_module._compiled_alias_fill
+    assert compiled is not None, "worker/bvh/_refit.c was built without alias_fill"
+    rng = np.random.default_rng(11)
+    sparse = rng.random(5000)
+    sparse[rng.random(5000) < 0.6] = 0.0
+    huge = rng.random(3000)
+    huge[1234] = 1e30
+    pmfs = [rng.random(n) for n in (0, 1, 2, 3, 17, 1000)] + [sparse, huge, np.full(999, 0.1), np.zeros(7), rng.random(20_000) ** 8]
+    for pmf in pmfs:
+        monkeypatch.setattr(compile_module, "_compiled_alias_fill", None)
+        python = alias_table(pmf)
+        monkeypatch.setattr(compile_module, "_compiled_alias_fill", compiled)
+        c = alias_table(pmf)
+        assert c.tobytes() == python.tobytes(), len(pmf)
+    with pytest.raises(TypeError, match="keep"):  # a buffer of another type is refused, not read past
+        compiled(np.ones(4), np.ones(3), np.zeros(4, np.int32))
+
+
 # -- the 16-lane instance of the lane-generic code against the scalar one -------------------
 
 LANE_KERNEL = r"""

@@ -65,6 +65,11 @@ from .tessellation.terrain import tessellate_terrain
 from .texture_atlas import TextureAtlas
 from .zero_copy import aligned_empty, aligned_zeros, is_aligned
 
+try:  # the alias table's loop in C (worker/bvh/_refit.c); the same loop in Python without it
+    from .bvh._refit import alias_fill as _compiled_alias_fill
+except ImportError:  # (not built, or an extension built before it had alias_fill)
+    _compiled_alias_fill = None
+
 # The device codes and records (kernels/layout/): the contract names types, the worker codes them.
 LIGHT_TRIANGLE, LIGHT_SPHERE, LIGHT_POINT, LIGHT_ENVIRONMENT, LIGHT_SPOT, LIGHT_DIRECTIONAL, LIGHT_DISK = (
     lights.TYPES[f"LIGHT_{t}"] for t in ("TRIANGLE", "SPHERE", "POINT", "ENVIRONMENT", "SPOT", "DIRECTIONAL", "DISK")
@@ -441,7 +446,9 @@ def alias_table(pmf: np.ndarray) -> np.ndarray:
     row i = (probability of keeping i, alias index as int32 bits). Column i is picked with
     probability 1/n, so light j is selected with probability (keep_j + sum of (1 - keep_i)
     over the columns i whose alias is j) / n = pmf_j. An all-zero pmf gives all-zero rows
-    (every light has pmf 0 and is never sampled)."""
+    (every light has pmf 0 and is never sampled). The loop runs in C (worker/bvh/_refit.c:
+    alias_fill; 400k emitting triangles took 1.1 s in Python), step for step the Python one
+    (_alias_fill_python, used without the extension), so both give the same bits."""
     n = len(pmf)
     table = np.zeros((n, 2), np.float32)
     alias = np.arange(n, dtype=np.int32)
@@ -451,6 +458,16 @@ def alias_table(pmf: np.ndarray) -> np.ndarray:
         table[:, 1] = alias.view(np.float32)
         return table
     scaled = np.asarray(pmf, np.float64) * (n / total)
+    (_alias_fill_python if _compiled_alias_fill is None else _compiled_alias_fill)(scaled, keep, alias)
+    table[:, 0] = keep
+    table[:, 1] = alias.view(np.float32)
+    return table
+
+
+def _alias_fill_python(scaled: np.ndarray, keep: np.ndarray, alias: np.ndarray) -> None:
+    """Vose's loop over ``scaled`` (pmf * n / total, consumed): sets ``keep`` and ``alias`` of the
+    columns it pairs and of the leftovers (the C alias_fill does exactly these steps)."""
+    n = len(scaled)
     small = [i for i in range(n) if scaled[i] < 1.0]
     large = [i for i in range(n) if scaled[i] >= 1.0]
     while small and large:
@@ -462,9 +479,6 @@ def alias_table(pmf: np.ndarray) -> np.ndarray:
     for i in small + large:  # rounding leftovers: keep themselves
         keep[i] = 1.0
         alias[i] = i
-    table[:, 0] = keep
-    table[:, 1] = alias.view(np.float32)
-    return table
 
 
 def luminance(rgb) -> float:

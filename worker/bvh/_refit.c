@@ -36,6 +36,12 @@
  *     parallelogram p0 e1 e2, sphere centre and |radius|) equal to the bit to those the
  *     geometry gives. A failure is a ValueError with the numpy check's message.
  *
+ *   alias_fill(scaled, keep, alias) -> None
+ *     The loop of Vose's alias construction (worker/scene_compile.py: alias_table), the same
+ *     steps in the same order as its Python fallback, so the table is the same to the bit:
+ *     scaled (float64, pmf * n / total, overwritten), keep (float64) and alias (int32) of n,
+ *     filled where the loop sets them (the caller initialises them: 1.0 and i).
+ *
  * One pass over the nodes and one over the lanes, on the calling thread, without the GIL.
  * The tree is checked as it is read (child references, leaf codes, primitive ids in
  * range; record lanes only with their boxes): a tree that is not the builder's is a ValueError, not a fault.
@@ -407,6 +413,62 @@ static PyObject *py_check_leaves(PyObject *self, PyObject *args, PyObject *kw) {
     Py_RETURN_NONE;
 }
 
+/* Vose's alias construction (worker/scene_compile.py: alias_table, whose Python loop this is, step
+   for step: the same stacks popped and pushed in the same order and the same double arithmetic, so
+   the table's bits are the same). scaled: pmf * n / total (float64, consumed); keep, alias: out. */
+static PyObject *py_alias_fill(PyObject *self, PyObject *args) {
+    PyObject *obj[3];
+    if (!PyArg_ParseTuple(args, "OOO", &obj[0], &obj[1], &obj[2])) return NULL;
+    static const char *names[3] = {"scaled", "keep", "alias"};
+    static const char *formats[3] = {"d", "d", "i"};
+    Py_buffer v[3];
+    int got = 0;
+    for (; got < 3; got++) {
+        if (PyObject_GetBuffer(obj[got], &v[got], PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) < 0) break;
+        const char *f = v[got].format ? v[got].format : "B";
+        if (f[0] == '<' || f[0] == '=') f++;
+        const Py_ssize_t size = formats[got][0] == 'd' ? 8 : 4;
+        if (v[got].itemsize != size || strcmp(f, formats[got]) != 0 || (got && v[got].len / size != v[0].len / 8)) {
+            PyErr_Format(PyExc_TypeError, "%s must be a writable C-contiguous %s buffer of the pmf's length", names[got],
+                         formats[got][0] == 'd' ? "float64" : "int32");
+            PyBuffer_Release(&v[got]);
+            break;
+        }
+    }
+    int64_t *stack = NULL;
+    if (got == 3) {
+        const int64_t n = v[0].len / 8;
+        stack = (int64_t *)malloc((size_t)(n > 0 ? n : 1) * 2 * sizeof(int64_t));
+        if (!stack) PyErr_NoMemory();
+    }
+    if (stack) {
+        double *scaled = (double *)v[0].buf, *keep = (double *)v[1].buf;
+        int32_t *alias = (int32_t *)v[2].buf;
+        const int64_t n = v[0].len / 8;
+        int64_t *small = stack, *large = stack + n, ns = 0, nl = 0;
+        Py_BEGIN_ALLOW_THREADS
+        for (int64_t i = 0; i < n; i++) {
+            if (scaled[i] < 1.0) small[ns++] = i;
+            else if (scaled[i] >= 1.0) large[nl++] = i;
+        }
+        while (ns && nl) {
+            const int64_t s = small[--ns], g = large[--nl];
+            keep[s] = scaled[s];
+            alias[s] = (int32_t)g;
+            scaled[g] = (scaled[g] + scaled[s]) - 1.0;
+            if (scaled[g] < 1.0) small[ns++] = g;
+            else large[nl++] = g;
+        }
+        for (int64_t k = 0; k < ns; k++) keep[small[k]] = 1.0, alias[small[k]] = (int32_t)small[k];
+        for (int64_t k = 0; k < nl; k++) keep[large[k]] = 1.0, alias[large[k]] = (int32_t)large[k];
+        Py_END_ALLOW_THREADS
+        free(stack);
+    }
+    for (int i = 0; i < got; i++) PyBuffer_Release(&v[i]);
+    if (!stack) return NULL;
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
     {"refit", (PyCFunction)(void (*)(void))py_refit, METH_VARARGS | METH_KEYWORDS,
      "refit(nodes, prims, root, packet_width, triangles, spheres, nodes_out, prims_out, sphere_boxes=None) -> dict"},
@@ -414,9 +476,10 @@ static PyMethodDef methods[] = {
      "sah_cost(nodes, root, packet_width, packet_cost=1.0) -> float"},
     {"check_leaves", (PyCFunction)(void (*)(void))py_check_leaves, METH_VARARGS | METH_KEYWORDS,
      "check_leaves(leaves, prims, packet_width, triangles, spheres) -> None"},
+    {"alias_fill", (PyCFunction)py_alias_fill, METH_VARARGS, "alias_fill(scaled, keep, alias) -> None"},
     {NULL, NULL, 0, NULL},
 };
 
-static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_refit", "BVH refit, SAH cost and the check of a fetched tree's leaves (C).", -1, methods};
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_refit", "BVH refit, SAH cost, the check of a fetched tree's leaves and the lights' alias table (C).", -1, methods};
 
 PyMODINIT_FUNC PyInit__refit(void) { return PyModule_Create(&module); }
