@@ -829,10 +829,9 @@ def compile_scene(
         lo, hi = _bounds(triangles, spheres_a)
         radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-3)
         power[moved.keyed] = mean_power(lights[moved.keyed, 0, 0], moved.keyed_states, radius)
-    env = -1
-    for i, rec in enumerate(lights):
-        if int(rec[0, 0]) == LIGHT_ENVIRONMENT:
-            env = i
+    # (one pass in numpy: a Python loop over the records took 0.5 s for 400k emitting triangles)
+    found = np.nonzero(np.trunc(lights[:, 0, 0]) == LIGHT_ENVIRONMENT)[0] if len(lights) else ()
+    env = int(found[-1]) if len(found) else -1
     total = float(power.sum())
     if len(lights) and total > 0.0:
         pmf = power / total
@@ -1021,10 +1020,11 @@ def _lights(scene, triangles, tri_info, spheres, sphere_info, emissions, envmap,
         power.append(np.array([4.0 * math.pi * math.pi * radius * radius * luminance(env_radiance)]))
     if not recs:
         return np.zeros((0, LIGHT_FLOAT4S, 4), np.float32), np.zeros(0)
-    # the records as the kernels index them: LIGHT_FLOAT4S float4 per light
-    out = np.zeros(sum(len(r) for r in recs), LIGHT_DTYPE)  # concatenate would drop the padding
-    out[:] = np.concatenate(recs)
-    return out.view(np.float32).reshape(-1, LIGHT_FLOAT4S, 4), np.concatenate(power)
+    # the records as the kernels index them: LIGHT_FLOAT4S float4 per light, joined as raw words (each
+    # record was made by np.zeros, padding included: a structured concatenate and copy took 0.12 s for
+    # 400k emitting triangles, for the same bytes)
+    out = np.concatenate([r.view(np.float32).reshape(-1, LIGHT_FLOAT4S, 4) for r in recs])
+    return out, np.concatenate(power)
 
 
 def _disk_lights(disks: Disks, tri_info: np.ndarray, emissions: np.ndarray, base: int) -> tuple[np.ndarray, np.ndarray]:
