@@ -3,7 +3,9 @@
 `write_atomic` (bytes) and `atomic_path` (for writers that want a path, such as
 OpenImageIO's) write to a temporary file in the target's folder and rename it
 over the target, so a reader (or a crash) never sees half a file and a file
-written twice (at-least-once delivery) is replaced whole. The file is 0600 and
+written twice (at-least-once delivery) is replaced whole. The temporary files
+being written are known (`abandon_unfinished` removes them): a process that must
+end at once (Ctrl-C while `clfarm render` waits for its stores) leaves none behind. The file is 0600 and
 every folder they create is 0700 (`private_dir`), whatever the umask: the
 storage directory, the private Redis's folder, the logs and a worker's asset
 cache hold scenes, images and the queue, which are only the farm's to read.
@@ -14,8 +16,10 @@ from __future__ import annotations
 import contextlib
 import os
 import secrets
-from collections.abc import Iterator
+import threading
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import TypeVar
 
 FILE_MODE = 0o600
 DIR_MODE = 0o700
@@ -69,7 +73,7 @@ def atomic_path(target: str | os.PathLike, suffix: str = "", durable: bool = Fal
     private_dir(target.parent)
     tmp = _tmp_name(target, suffix)
     try:
-        yield tmp
+        yield begin_unfinished(tmp, lambda: tmp)  # (the caller's writer creates it)
         fd = os.open(tmp, os.O_RDONLY)
         try:
             os.fchmod(fd, FILE_MODE)
@@ -77,9 +81,9 @@ def atomic_path(target: str | os.PathLike, suffix: str = "", durable: bool = Fal
                 os.fsync(fd)
         finally:
             os.close(fd)
-        os.replace(tmp, target)
+        finish_unfinished(tmp, target)
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        forget_unfinished(tmp)
         raise
 
 
@@ -90,7 +94,7 @@ def write_atomic(target: str | os.PathLike, data: bytes, durable: bool = True) -
     tmp = _tmp_name(target)
     try:
         # Plain descriptor calls, no file object: this runs for every uploaded tile.
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, FILE_MODE)
+        fd = begin_unfinished(tmp, lambda: os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, FILE_MODE))
         try:
             os.fchmod(fd, FILE_MODE)
             view = memoryview(data)
@@ -100,10 +104,62 @@ def write_atomic(target: str | os.PathLike, data: bytes, durable: bool = True) -
                 os.fsync(fd)
         finally:
             os.close(fd)
-        os.replace(tmp, target)
+        finish_unfinished(tmp, target)
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        forget_unfinished(tmp)
         raise
+
+
+T = TypeVar("T")
+
+
+class ProcessEnding(OSError):
+    """A file was to be started or put in place after `abandon_unfinished`: the process is ending."""
+
+
+_unfinished_lock = threading.Lock()
+_unfinished: set[Path] = set()
+_abandoned = False
+
+
+def begin_unfinished(tmp: Path, create: Callable[[], T]) -> T:
+    """``create()`` (which creates the temporary file ``tmp``), with ``tmp`` then known as unfinished."""
+    with _unfinished_lock:
+        if _abandoned:
+            raise ProcessEnding(f"{tmp.name}: the process is ending")
+        made = create()
+        _unfinished.add(tmp)
+    return made
+
+
+def finish_unfinished(tmp: Path, target: Path) -> None:
+    """Rename the unfinished ``tmp`` over ``target``: no longer unfinished."""
+    with _unfinished_lock:
+        if _abandoned:
+            raise ProcessEnding(f"{target.name}: the process is ending")
+        os.replace(tmp, target)
+        _unfinished.discard(tmp)
+
+
+def forget_unfinished(tmp: Path) -> None:
+    """``tmp`` removed (its writer failed) and no longer unfinished."""
+    with _unfinished_lock:
+        _unfinished.discard(tmp)
+    tmp.unlink(missing_ok=True)
+
+
+def abandon_unfinished() -> list[Path]:
+    """Remove every temporary file being written in this process and refuse to start or rename any
+    other (`ProcessEnding`): called by a process about to end without waiting for its writers. The
+    lock makes it whole: a writer renames before it (its file is complete) or never. The removed paths."""
+    global _abandoned
+    with _unfinished_lock:
+        _abandoned = True
+        removed = sorted(_unfinished)
+        for tmp in removed:
+            tmp.unlink(missing_ok=True)
+        _unfinished.clear()
+    return removed
 
 
 def tmp_name(target: str | os.PathLike) -> Path:

@@ -60,6 +60,7 @@ console = Console(stderr=True)
 out = Console()
 
 EXIT_FAILED, EXIT_BAD_INPUT, EXIT_UNREACHABLE = 1, 2, 3
+EXIT_INTERRUPTED = 130  # Ctrl-C: 128 + SIGINT, as a shell reports a process SIGINT ended
 
 
 # -- settings -----------------------------------------------------------------------------
@@ -979,7 +980,9 @@ class _ExitAtOnce:
     interpreter's teardown (freeing the scene's hundreds of MB, the device, every module: ~0.3 s
     of a 1.3M-triangle render's wall time), once the stores it started have written their files
     (the prepared BVH's, worker/bvh_sharing.py; the programs' binaries, worker/program_binaries.py)
-    and the output streams are flushed."""
+    and the output streams are flushed. Ctrl-C during that wait ends it at once with 130 (the image is
+    written; a store only saves the next render's work): the stores' temporary files are removed and
+    none is renamed in place after (service/atomicfile.py: abandon_unfinished), so no half file is left."""
 
     armed = False
 
@@ -987,9 +990,18 @@ class _ExitAtOnce:
         import sys
         import threading
 
-        for t in threading.enumerate():
-            if t.name.startswith(STORE_THREAD_PREFIXES):
-                t.join()
+        try:
+            for t in threading.enumerate():
+                if t.name.startswith(STORE_THREAD_PREFIXES):
+                    t.join()
+        except KeyboardInterrupt:
+            import signal
+
+            from .atomicfile import abandon_unfinished
+
+            signal.signal(signal.SIGINT, signal.SIG_IGN)  # (a second Ctrl-C does not interrupt the clean-up)
+            abandon_unfinished()
+            code = EXIT_INTERRUPTED
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(code if isinstance(code, int) else 0 if code is None else 1)

@@ -20,7 +20,7 @@ from collections.abc import AsyncIterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from .atomicfile import open_private, private_dir, tmp_name
+from .atomicfile import begin_unfinished, finish_unfinished, forget_unfinished, open_private, private_dir, tmp_name
 from .storage import TooLarge
 
 KEY = re.compile(r"^[0-9a-f]{64}$")
@@ -70,12 +70,12 @@ class PreparedStore:
         target = self.path(key)
         private_dir(self.dir)
         tmp = tmp_name(self.dir / ".upload")
-        try:
-            with open_private(tmp) as f:
+        try:  # (known as unfinished while written: a process ending at once removes it, service/atomicfile.py)
+            with begin_unfinished(tmp, lambda: open_private(tmp)) as f:
                 yield f
-            os.replace(tmp, target)
+            finish_unfinished(tmp, target)
         except BaseException:
-            tmp.unlink(missing_ok=True)
+            forget_unfinished(tmp)
             raise
         self.evict(keep=key)
 

@@ -128,6 +128,50 @@ def test_render_in_process_ends_without_the_teardown_once_its_files_are_written(
     assert other.returncode == 0 and "teardown ran" in other.stderr
 
 
+
+STUCK_STORE = """
+import sys, threading
+from service.cli import STORE_THREAD_PREFIXES, _exit_at_once
+from service.prepared_store import PreparedStore
+
+store, started = PreparedStore(sys.argv[1], 1 << 30), threading.Event()
+
+
+def write_half_and_hang():  # a BVH store that has written half its file when Ctrl-C comes
+    with store._entry("ab" * 32) as f:
+        f.write(b"half a prepared BVH")
+        f.flush()
+        started.set()
+        threading.Event().wait(60)
+        f.write(b" and the rest")
+
+
+threading.Thread(target=write_half_and_hang, daemon=True, name=STORE_THREAD_PREFIXES[0]).start()
+started.wait()
+print("waiting", flush=True)
+_exit_at_once(0)
+"""
+
+
+def test_ctrl_c_while_the_render_waits_for_its_stores_exits_130_at_once_leaving_no_half_file(tmp_path):
+    """Ctrl-C while `clfarm render --in-process` waits at its exit for a store thread (service/cli.py
+    _ExitAtOnce): it ends at once with 130, the store's temporary file removed and nothing in place of
+    the entry (the store, service/prepared_store.py, writes through a temporary file, atomically)."""
+    cache = tmp_path / "cache"
+    p = subprocess.Popen([sys.executable, "-c", STUCK_STORE, str(cache)], cwd=REPO, env=clean_env(), stdout=subprocess.PIPE, text=True)
+    try:
+        assert p.stdout is not None and p.stdout.readline().strip() == "waiting"
+        assert len([f for f in cache.iterdir() if f.name.startswith(".")]) == 1  # the half file, being written
+        time.sleep(0.2)  # (in the join)
+        began = time.monotonic()
+        p.send_signal(signal.SIGINT)
+        assert p.wait(timeout=10) == 130
+        assert time.monotonic() - began < 5  # not the store's 60 s
+    finally:
+        p.kill()
+    assert list(cache.iterdir()) == []
+
+
 def test_a_bad_scene_prints_the_field_and_exits_2_without_a_traceback(tmp_path):
     scene = tiny_scene()
     scene["shapes"][0]["material"] = {"type": "dielectric", "ior": 0.9}
