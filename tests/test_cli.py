@@ -128,7 +128,6 @@ def test_render_in_process_ends_without_the_teardown_once_its_files_are_written(
     assert other.returncode == 0 and "teardown ran" in other.stderr
 
 
-
 STUCK_STORE = """
 import sys, threading
 from service.cli import STORE_THREAD_PREFIXES, _exit_at_once

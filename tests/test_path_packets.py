@@ -310,7 +310,6 @@ def test_alias_table_reproduces_the_pmf():
         np.testing.assert_allclose(p, pmf / pmf.sum(), atol=1e-6)
 
 
-
 def test_alias_table_in_c_is_the_python_one_to_the_bit(monkeypatch):
     """The compiled loop (worker/bvh/_refit.c: alias_fill) gives the Python fallback's table bit for bit,
     so an image does not change with the extension: zeros among the weights, one huge weight, n = 1, n = 0,

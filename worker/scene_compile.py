@@ -68,7 +68,7 @@ from .zero_copy import aligned_empty, aligned_zeros, is_aligned
 try:  # the alias table's loop in C (worker/bvh/_refit.c); the same loop in Python without it
     from .bvh._refit import alias_fill as _compiled_alias_fill
 except ImportError:  # (not built, or an extension built before it had alias_fill)
-    _compiled_alias_fill = None
+    _compiled_alias_fill = None  # type: ignore[assignment]
 
 # The device codes and records (kernels/layout/): the contract names types, the worker codes them.
 LIGHT_TRIANGLE, LIGHT_SPHERE, LIGHT_POINT, LIGHT_ENVIRONMENT, LIGHT_SPOT, LIGHT_DIRECTIONAL, LIGHT_DISK = (
@@ -830,7 +830,7 @@ def compile_scene(
         radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-3)
         power[moved.keyed] = mean_power(lights[moved.keyed, 0, 0], moved.keyed_states, radius)
     # (one pass in numpy: a Python loop over the records took 0.5 s for 400k emitting triangles)
-    found = np.nonzero(np.trunc(lights[:, 0, 0]) == LIGHT_ENVIRONMENT)[0] if len(lights) else ()
+    found = np.nonzero(np.trunc(lights[:, 0, 0]) == LIGHT_ENVIRONMENT)[0]
     env = int(found[-1]) if len(found) else -1
     total = float(power.sum())
     if len(lights) and total > 0.0:
