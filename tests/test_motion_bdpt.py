@@ -10,8 +10,8 @@ subpaths and every connection at it).
 * A static scene with the shutter open keeps the closed shutter's bits; tiled == untiled (to the light image's
   summation order, as a still bdpt render).
 * A camera that moves over the shutter: the camera subpath and light tracing at its pinhole of the time, against
-  bdpt stills and the path tracer's blur; tiled == untiled. The photon integrator is refused (also over HTTP, where
-  a bdpt job with the shutter open is accepted).
+  bdpt stills and the path tracer's blur; tiled == untiled. A bdpt job with the shutter open is accepted over HTTP
+  (photon mapping under an open shutter: tests/test_motion_photon.py).
 """
 
 from __future__ import annotations
@@ -115,19 +115,9 @@ def test_a_camera_moving_over_the_shutter_under_bdpt_is_the_path_tracers_blur():
     np.testing.assert_allclose(render_at(bdpt(panning(4, tile=8))), render_at(bdpt(panning(4))), rtol=1e-5, atol=1e-6)
 
 
-def test_photon_under_an_open_shutter_is_refused():
-    d = {**over_a_floor(DISK, 4), "integrator": {"type": "photon"}}
-    with pytest.raises(SceneError, match="camera.shutter: motion blur is rendered by the path, bdpt and volume integrators only"):
-        validate_scene(d)
-
-
-def test_bdpt_under_an_open_shutter_is_accepted_over_http_and_photon_is_a_422(api_farm):  # noqa: F811
+def test_bdpt_under_an_open_shutter_is_accepted_over_http(api_farm):  # noqa: F811
     import httpx
 
     with httpx.Client(base_url=api_farm.url, timeout=30) as http:
         r = http.post("/v1/jobs", json=bdpt(over_a_floor(DISK, 4)))
-        assert r.status_code == 201, r.text
-        r = http.post("/v1/jobs", json={**over_a_floor(DISK, 4), "integrator": {"type": "photon"}})
-    assert r.status_code == 422, r.text
-    want = "camera.shutter: motion blur is rendered by the path, bdpt and volume integrators only (integrator.type is photon)"
-    assert any(e.startswith(want) for e in r.json()["errors"]), r.json()
+    assert r.status_code == 201, r.text

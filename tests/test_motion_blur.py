@@ -154,7 +154,6 @@ def test_tiled_equals_untiled():
             ),
             "camera.shutter: at frame 2 the camera's viewing direction passes through its up vector",
         ),
-        (lambda d: d.update(integrator={"type": "photon"}), "camera.shutter: motion blur is rendered by the path and bdpt integrators"),
     ],
 )
 def test_what_cannot_move_yet_is_refused(change, needle):

@@ -225,11 +225,8 @@ def test_moving_rectangles_and_quads_are_accepted_emitting_ones_too(shape):
     d["integrator"] = {"type": "bdpt"}  # (its subpaths at the sample's time: tests/test_motion_bdpt.py)
     d["lights"] = [{"type": "point", "position": [1, 2, 3], "intensity": 6}]
     validate_scene(d)
-    d["integrator"] = {"type": "photon"}
-    with pytest.raises(SceneError) as e:
-        validate_scene(d)
-    want = "camera.shutter: motion blur is rendered by the path, bdpt and volume integrators only"
-    assert any(want in m for m in e.value.messages), e.value.messages
+    d["integrator"] = {"type": "photon"}  # (a time per pass: tests/test_motion_photon.py)
+    validate_scene(d)
 
 
 def test_packet_and_per_lane_traversals_render_a_moving_box_alike():

@@ -1,5 +1,10 @@
 // The gather pass of photon mapping: where a photon-mapped pixel's value is computed.
 //
+// Motion blur (an open camera.shutter): the gather of a pass is at that pass's time (`time`,
+// the one its photons were traced at: worker/photon_time.py): the camera ray, every ray and
+// shadow ray through the BVH, next-event estimation's lights and a moving triangle's normals
+// are those of that time, so a pass is a still at its time and the passes' average the blur.
+//
 // A camera path follows specular bounces (mirror, conductor, glass) to the first
 // non-specular surface, adding emission it sees. There:
 //   direct light   one next-event estimation sample (light sampling only), unless
@@ -25,6 +30,7 @@
 #include "scene/scene_data.cl"
 #include "lights/light.cl"
 #include "camera/camera.cl"
+#include "camera/camera_motion.cl"
 #include "sampling/sobol_owen.cl"
 
 #define PHOTON_MAX_NEAREST 64
@@ -347,7 +353,7 @@ __kernel void photon_gather(
     GEOMETRY_PARAMS,
     SCENE_DATA_PARAMS,
     CAMERA_TILE_PARAMS,
-    uint seed, int max_depth, int use_nee,
+    uint seed, float time, int max_depth, int use_nee,
     __global const float* restrict ph_pos, int ph_stride,
     __global const float4* restrict ph_dir_power,
     __global const int4* restrict ph_table,
@@ -367,6 +373,9 @@ __kernel void photon_gather(
     Sampler smp;
     float2 film;
     Ray ray = camera_path_ray(&cam, gid, tile_x0, tile_y0, tile_w, tile_h, sample0, film_w, seed, 0u, 1, &smp, &film);
+    // the pass's time over the shutter: the camera then (its photons were traced at the same time)
+    const CameraMotion cam_motion = CAMERA_MOTION_OF_PARAMS();
+    if (cam_motion.keys > 0) ray.d = camera_primary_at(&cam, &cam_motion, film, time, &smp, &ray.o);
 
     float3 L = (float3)(0.0f), beta = (float3)(1.0f);
     float coverage = 0.0f;
@@ -378,11 +387,14 @@ __kernel void photon_gather(
     for (int depth = 0; depth < max_depth; ++depth) {
         smp.dim = 2u + 4u * (uint)depth;
         Hit hit;
-        if (!scene_intersect(&geo, &ray, &hit)) {
+        if (!scene_intersect_at(&geo, &ray, time, &hit)) {
             L += beta * environment_radiance(&sd);
             break;
         }
         Surface s = surface_at(&sd, &ray, &hit);
+#ifdef SCENE_MOTION
+        surface_at_time(&sd, &s, hit.prim, time);  // a moving triangle's normals at the pass's time
+#endif
         float3 wo = -ray.d;
         if (depth == 0) {
             coverage = 1.0f;
@@ -409,9 +421,9 @@ __kernel void photon_gather(
             LightSample ls;
             float3 wi_l, f;
             Ray shadow;
-            if (use_nee && nee_sample(&sd, &m, s.p, ng, tt, tb, ns, wo_l, 0, 0.0f, u1d.x, sampler_next_2d(&smp), &ls, &wi_l, &f,
+            if (use_nee && nee_sample(&sd, &m, s.p, ng, tt, tb, ns, wo_l, 0, time, u1d.x, sampler_next_2d(&smp), &ls, &wi_l, &f,
                                       &shadow.o, &shadow.d, &shadow.tmax) &&
-                !scene_occluded(&geo, &shadow))
+                !scene_occluded_at(&geo, &shadow, time))
                 L += beta * f * ls.Le / ls.pdf;
 #ifndef PHOTON_GATHER_NO_ESTIMATE
             L += beta * photon_estimate(&m, s.p, wo_l, tt, tb, ns, ng, ph_pos, ph_stride, ph_dir_power, ph_table,

@@ -7,6 +7,12 @@
 //
 // Importance transport differs from radiance transport in one place: refraction
 // conserves a photon's power (no 1/eta^2 factor).
+//
+// Motion blur (an open camera.shutter): a pass has one time over the shutter (`time`, 0..1:
+// worker/photon_time.py pass_time, the same on every worker), and its photons live at it: they
+// leave the lights in their state then (lights/light_emit.cl) and are traced through the BVH at
+// it (moving shapes where they are then, a moving triangle's normals then). Built without
+// -DSCENE_MOTION the time reaches only the BVH, whose still records ignore it.
 #include "scene/scene_data.cl"
 #include "lights/light_emit.cl"
 #include "sampling/sobol_owen.cl"
@@ -15,7 +21,7 @@ __kernel void photon_trace(
     GEOMETRY_PARAMS,
     SCENE_DATA_PARAMS,
     float4 scene_sphere,            // bounding sphere: centre, radius (environment photons)
-    uint seed, uint pass, int photon0, int n_photons, float power_scale,
+    uint seed, uint pass, float time, int photon0, int n_photons, float power_scale,
     int max_depth, int rr_depth, int store_direct,
     __global float4* restrict out_pos,      // [i * max_depth + k]: position, surface normal (octahedral bits)
     __global float4* restrict out_dir,      // direction the photon came from (unit), 0
@@ -35,7 +41,7 @@ __kernel void photon_trace(
     float2 u_dir = sampler_next_2d(&smp);
     EmittedPhoton ph;
     int stored = 0;
-    if (light_emit(&sd, u0.x, u_pos, u_dir, scene_sphere.xyz, scene_sphere.w, &ph)) {
+    if (light_emit(&sd, u0.x, u_pos, u_dir, time, scene_sphere.xyz, scene_sphere.w, &ph)) {
         float3 power = ph.power * power_scale;
         float3 beta = (float3)(1.0f);
         Ray ray;
@@ -45,8 +51,11 @@ __kernel void photon_trace(
         for (int depth = 0; depth < max_depth; ++depth) {
             smp.dim = 5u + 5u * (uint)depth;
             Hit hit;
-            if (!scene_intersect(&geo, &ray, &hit)) break;
+            if (!scene_intersect_at(&geo, &ray, time, &hit)) break;
             Surface s = surface_at(&sd, &ray, &hit);
+#ifdef SCENE_MOTION
+            surface_at_time(&sd, &s, hit.prim, time);  // a moving triangle's normals at the pass's time
+#endif
             float3 wo = -ray.d;
             Material m = material_load(sd.materials, s.material);
             material_apply_texture(&sd, &m, &s, 0.0f, ray.d);   // photons: the finest level

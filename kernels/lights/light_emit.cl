@@ -16,6 +16,9 @@
 // light Le * A * pi (x2 two-sided) / pmf, for a point light 4 pi I / pmf, for a spot
 // I falloff 2 pi (1 - cos cutoff) / pmf, for a directional light E pi R^2 / pmf, for the
 // environment 4 pi * pi R^2 * L / pmf. The caller divides by the photon count.
+// Under an open shutter (built with -DSCENE_MOTION) the photons of a pass leave the lights in
+// their state at the pass's time: a moving emitter where it is then (its area then), a keyed
+// point or spot light's position, axis, cone and intensity then.
 #ifndef LIGHTS_LIGHT_EMIT_CL
 #define LIGHTS_LIGHT_EMIT_CL
 
@@ -29,7 +32,8 @@ typedef struct {
 
 // Scalar (LANES == 1) only: the photon pass traces one photon per work-item.
 // scene_center, scene_radius: the bounding sphere (for environment photons).
-inline int light_emit(const SceneData* sd, float u_sel, float2 u_pos, float2 u_dir,
+// time: the pass's time over the shutter (0..1), read only with -DSCENE_MOTION.
+inline int light_emit(const SceneData* sd, float u_sel, float2 u_pos, float2 u_dir, float time,
                       float3 scene_center, float scene_radius, EmittedPhoton* ph) {
     if (sd->n_lights == 0) return 0;
     int light = light_select(sd, u_sel);
@@ -39,15 +43,23 @@ inline int light_emit(const SceneData* sd, float u_sel, float2 u_pos, float2 u_d
     int flags = (int)h.z;
     float pmf = h.w;
     if (pmf <= 0.0f) return 0;
+    float4 pc = sd->lights[LIGHT_REC_FLOAT4S * light + LIGHT_REC_POSITION / 4];   // position, cos_outer
+    float4 dc = sd->lights[LIGHT_REC_FLOAT4S * light + LIGHT_REC_DIRECTION / 4];  // axis, cos_inner
+#ifdef SCENE_MOTION
+    if ((flags & PRIM_FLAG_MOVING) && (type == LIGHT_POINT || type == LIGHT_SPOT)) {  // a keyed light: its state then
+        const MovingPointLight ml = light_moving_point_light(sd, light, time, 1);
+        pc = (float4)(ml.p, ml.cos_outer);
+        dc = (float4)(ml.axis, ml.cos_inner);
+        c.xyz = ml.Le;
+    }
+#endif
     if (type == LIGHT_POINT) {
-        ph->o = sd->lights[LIGHT_REC_FLOAT4S * light + LIGHT_REC_POSITION / 4].xyz;
+        ph->o = pc.xyz;
         ph->d = square_to_uniform_sphere(u_dir);
         ph->power = c.xyz * (4.0f * PI_F / pmf);
         return 1;
     }
     if (type == LIGHT_SPOT || type == LIGHT_DIRECTIONAL) {
-        float4 pc = sd->lights[LIGHT_REC_FLOAT4S * light + LIGHT_REC_POSITION / 4];   // position, cos_outer
-        float4 dc = sd->lights[LIGHT_REC_FLOAT4S * light + LIGHT_REC_DIRECTION / 4];  // axis, cos_inner
         float3 t, b;
         onb_from_normal(dc.xyz, &t, &b);
         float3 w = square_to_uniform_cone(u_dir, pc.w);
@@ -76,12 +88,24 @@ inline int light_emit(const SceneData* sd, float u_sel, float2 u_pos, float2 u_d
         return 1;
     }
     float3 p, n;
+    float area = c.w;
+#ifdef SCENE_MOTION
+    if ((flags & PRIM_FLAG_MOVING) && (type == LIGHT_TRIANGLE || type == LIGHT_DISK)) {  // where it is then
+        light_moving_point(sd, light, type == LIGHT_DISK, time, 1, u_pos, &p, &n, &area);
+    } else
+#endif
     if (type == LIGHT_TRIANGLE) {
         light_triangle_point(sd, light, (int)h.y, u_pos, &p, &n);
     } else if (type == LIGHT_DISK) {
         light_disk_point(sd, light, (int)h.y, u_pos, &p, &n);
     } else {
         float4 sph = sd->spheres[(int)h.y];
+#ifdef SCENE_MOTION
+        if (flags & PRIM_FLAG_MOVING) {  // where it is then, its area then
+            sph = light_moving_sphere(sd, light, time, 1);
+            area = 4.0f * PI_F * sph.w * sph.w;
+        }
+#endif
         n = square_to_uniform_sphere(u_pos);
         p = sph.xyz + sph.w * n;
         if (flags & PRIM_FLAG_FLIPPED) n = -n;
@@ -96,7 +120,7 @@ inline int light_emit(const SceneData* sd, float u_sel, float2 u_pos, float2 u_d
     onb_from_normal(n, &t, &b);
     ph->d = to_world(square_to_cosine_hemisphere(u_dir), t, b, n);
     ph->o = offset_origin(p, n, ph->d);
-    ph->power = c.xyz * (c.w * PI_F * sides / pmf);
+    ph->power = c.xyz * (area * PI_F * sides / pmf);
     return 1;
 }
 

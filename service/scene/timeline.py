@@ -766,8 +766,8 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
     while the shutter is open, spheres and ellipsoids, disks and triangle shapes (meshes, rectangles, quads, boxes,
     tessellated shapes), emitting ones too (next-event estimation samples them at the sample's time:
     worker/light_motion.py); each end's objects valid (an emitting ellipsoid is refused there by the sphere's
-    own model, naming the track and the frame). The photon integrator starts light paths at a
-    light point without a time: an open shutter with it is refused by camera.shutter. An emitting shape's or
+    own model, naming the track and the frame). The photon integrator gives each pass one time over the
+    shutter (worker/photon_time.py): its photons and its gather are at it, the passes average. An emitting shape's or
     the environment's keyed radiance is blurred as its mean over the shutter (`shutter_mean_radiance`), refused by
     its track where the shape also moves over the shutter (`emission_problem`); the point, spot and directional
     lights' states are blurred (worker/light_keys.py); the materials are the frame's."""
@@ -775,9 +775,9 @@ def shutter_problems(scene: Scene, limits: Limits = DEFAULT_LIMITS) -> list[str]
 
     if not shutter_open(scene):
         return []
-    if scene.integrator.type not in ("path", "bdpt", "volume"):
+    if scene.integrator.type not in ("path", "bdpt", "volume", "photon"):
         return [
-            "camera.shutter: motion blur is rendered by the path, bdpt and volume integrators only "
+            "camera.shutter: motion blur is rendered by the path, bdpt, volume and photon integrators only "
             f"(integrator.type is {scene.integrator.type})"
         ]
     animation = scene.animation

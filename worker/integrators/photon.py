@@ -18,6 +18,7 @@ from service.scene.tiles import Tile
 from ..device import Device
 from ..film import SampleBuffers
 from ..photon_map import PHOTON_DTYPE, PhotonGrid, build_grid, radius_for_pass
+from ..photon_time import pass_time
 from .kernel_binding import camera_args, scene_build_options, tile_args
 
 BUILD_OPTIONS = ("-cl-mad-enable",)
@@ -91,6 +92,7 @@ class PhotonTracer:
             *self.fixed_args,
             np.uint32(integ.seed),
             np.uint32(pass_index),
+            np.float32(pass_time(integ.seed, pass_index, integ.passes)),
             np.int32(photon0),
             np.int32(count),
             np.float32(1.0 / integ.photons),
@@ -185,6 +187,7 @@ class PhotonGatherer:
             *self.fixed_args,
             *(i32(v) for v in tile_args(tile, s0, n_samples)),
             np.uint32(integ.seed),
+            np.float32(pass_time(integ.seed, self.pass_index, integ.passes)),
             i32(integ.max_depth),
             i32(integ.direct_lighting == "nee"),
             self.grid_buffers[0],
