@@ -4406,7 +4406,7 @@ components:
           default: null
           description: 'motion blur''s shutter interval, in frames relative to each frame (docs/animation.md); while it is
             open the camera, moving spheres, ellipsoids, disks and triangle shapes, moving emitters and keyed lights blur
-            (path, bdpt and volume integrators: the volume''s grid holds still); photon refuses it'
+            (path, bdpt and volume integrators: the volume''s grid holds still; photon: one time per pass)'
       required:
       - eye
       - target
