@@ -187,8 +187,8 @@ def test_disk_refusals_name_the_field():
 
 
 def test_a_disk_moving_while_the_shutter_is_open_is_accepted_an_emitting_one_too():
-    """Moving disks blur (tests/test_motion_disks.py), emitting ones too (tests/test_motion_emitters.py); not with
-    the photon integrator, whose light paths have no time."""
+    """Moving disks blur (tests/test_motion_disks.py), emitting ones too (tests/test_motion_emitters.py), with the
+    photon integrator too (one time per pass: tests/test_motion_photon.py)."""
     from tests.test_motion_blur import moving
 
     d = moving(4)
@@ -197,10 +197,7 @@ def test_a_disk_moving_while_the_shutter_is_open_is_accepted_an_emitting_one_too
     d["shapes"][0]["emission"] = [1.0, 1.0, 1.0]
     validate_scene(d)
     d["integrator"] = {"type": "photon"}
-    with pytest.raises(SceneError) as e:
-        validate_scene(d)
-    want = "camera.shutter: motion blur is rendered by the path, bdpt and volume integrators only"
-    assert any(want in m for m in e.value.messages), e.value.messages
+    validate_scene(d)
     d["camera"].pop("shutter")  # a still frame of the same animation: an emitter may move from frame to frame
     validate_scene(d)
 
