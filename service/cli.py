@@ -296,7 +296,7 @@ def _watch(client, job_id: str, quiet: bool = False) -> dict:
                     f"[yellow]{_task_name(data)}: {data.get('previous')} went silent; " f"taken over by {data['worker']}[/]",
                     highlight=False,
                 )
-    return client.job(job_id)
+    return client.job(job_id, tiles=False)
 
 
 def _task_name(event: dict) -> str:
@@ -320,6 +320,9 @@ def _report_end(job: dict) -> int:
     return EXIT_FAILED
 
 
+# status lists the rendering and failed tiles of a job of up to this many (one page of GET /v1/jobs/{id}):
+# a bigger job's status is its counts and frames, read without tiles.
+STATUS_TILES_MAX = 10_000
 _ALLOW_OUTSIDE_HELP = "also upload files the scene names outside its own folder (through .. , an absolute path or a symlink)"
 
 
@@ -389,7 +392,9 @@ def status(
                 table.add_row(j["id"], j["name"], state, str(j["priority"]), f"{c['done']}/{c['total']}", note[:60])
             out.print(table)
             return
-        j = client.job(job)
+        j = client.job(job, tiles=False)
+        if j["counts"]["total"] <= STATUS_TILES_MAX:  # a big job's tiles: GET ?tiles_from= pages, or a frame's
+            j = client.job(job)
         if as_json:
             out.print_json(json.dumps(j))
             return
@@ -449,7 +454,7 @@ def status(
 def watch(ctx: typer.Context, job: str = typer.Argument(...)):
     """Live tile progress from the job's event stream, until it ends."""
     with _client(_settings(ctx)) as client:
-        first = client.job(job)
+        first = client.job(job, tiles=False)
         if first.get("waiting_for"):
             console.print(f"[yellow]{job} waiting: {first['waiting_for']}[/]", highlight=False)
         last = _watch(client, job)
@@ -530,7 +535,7 @@ def logs(
     """The job's log (workers' failures and takeovers), or with --tile N what the worker logged on each failed attempt of tile N."""
     with _client(_settings(ctx)) as client:
         if tile is None:
-            for line in client.job(job).get("log") or []:
+            for line in client.job(job, tiles=False).get("log") or []:
                 out.print(line, markup=False, highlight=False)
             return
         attempts = client.tile_log(job, tile)["attempts"]

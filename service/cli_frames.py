@@ -76,12 +76,19 @@ class FrameBars:
             return
         self.frame_tiles = int(job["frame_tiles"])
         self.start, self.step = int(job["frame_start"]), int(job["frame_step"])
-        listing = self.client.frames(self.job_id)
-        self.done_by_frame = {f["index"]: f["counts"]["done"] for f in listing["frames"]}
+        # The frame rendering now (the first not done is at or before index frames_done, and frames render in
+        # order) from the frame route: one frame's tiles, whatever the job's length; the frames before it count done.
+        current = min(int(job.get("frames_done") or 0), int(job["frames"]) - 1)
+        info = self.client.frame(self.job_id, self.start + current * self.step)
+        self.done_by_frame = {i: self.frame_tiles for i in range(current)}
+        self.done_by_frame[current] = int(info["counts"]["done"])
         if self.frames_task is None:
-            self.frames_task = self.bar.add_task(f"{self.job_id} frames", total=listing["total"], unit="frames")
+            self.frames_task = self.bar.add_task(f"{self.job_id} frames", total=int(job["frames"]), unit="frames")
             self.tiles_task = self.bar.add_task(f"{self.job_id} frame {self.start}", total=self.frame_tiles, unit="tiles")
-        self.bar.update(self.frames_task, completed=listing["done"])
+        self.bar.update(self.frames_task, completed=int(job.get("frames_done") or 0))
+        self.bar.update(
+            self.tiles_task, completed=self.done_by_frame[current], description=f"{self.job_id} frame {self.start + current * self.step}"
+        )
 
     def event(self, kind: str, data: dict) -> None:
         if self.frames_task is None:

@@ -92,8 +92,15 @@ class FarmClient:
             params["require_tags"] = require_tags
         return self._json("POST", "/v1/jobs", params=params, content=json.dumps(scene), headers={"content-type": "application/json"})
 
-    def job(self, job_id: str, tiles: bool = True) -> dict:
-        return self._json("GET", f"/v1/jobs/{job_id}")
+    def job(self, job_id: str, tiles: bool = True, tiles_from: int = 0, tiles_limit: int | None = None) -> dict:
+        """The job; with ``tiles``, a page of its tiles (every tile of a job of up to 10000; ``tiles_next``
+        names the next page). ``tiles=False`` is what a poll needs: its size does not grow with the job's."""
+        params: dict[str, Any] = {"tiles": "true" if tiles else "false"}
+        if tiles and tiles_from:
+            params["tiles_from"] = int(tiles_from)
+        if tiles and tiles_limit is not None:
+            params["tiles_limit"] = int(tiles_limit)
+        return self._json("GET", f"/v1/jobs/{job_id}", params=params)
 
     def jobs(self, status: str | None = None, limit: int = 50, cursor: int | None = None) -> dict:
         params: dict[str, Any] = {"limit": limit}
@@ -161,8 +168,14 @@ class FarmClient:
         return self.download(f"/v1/jobs/{job_id}/preview.png", out)
 
     # -- a sequence's frames (a still is a one-frame job) ------------------------------------
-    def frames(self, job_id: str) -> dict:
-        return self._json("GET", f"/v1/jobs/{job_id}/frames")
+    def frames(self, job_id: str, start: int | None = None, limit: int | None = None) -> dict:
+        """A page of the job's frames from frame number ``start`` (the first by default); ``next`` starts the next."""
+        params: dict[str, Any] = {}
+        if start is not None:
+            params["from"] = int(start)
+        if limit is not None:
+            params["limit"] = int(limit)
+        return self._json("GET", f"/v1/jobs/{job_id}/frames", params=params)
 
     def frame(self, job_id: str, frame: int) -> dict:
         return self._json("GET", f"/v1/jobs/{job_id}/frames/{int(frame)}")
@@ -223,7 +236,7 @@ class FarmClient:
             # The server ended the stream cleanly before the job ended: an API shutting down closes
             # its streams so, and so does a deleted job's. Ask which; go on following a live job.
             try:
-                job = self.job(job_id)
+                job = self.job(job_id, tiles=False)
             except FarmError as e:
                 if e.status == 404:
                     return  # deleted

@@ -150,7 +150,12 @@ class Job(BaseModel):
         "suspended, or no live worker may (none alive, all draining or disabled, or none with its required tags)",
     )
     tiles: list[TileInfo] | None = Field(
-        default=None, description="every tile, by index (GET /v1/jobs/{id}; null in lists and other replies)"
+        default=None,
+        description="GET /v1/jobs/{id}: its tiles by index, a page of at most tiles_limit from tiles_from (every tile of a job "
+        "of up to 10000); null with ?tiles=false, in lists and in other replies",
+    )
+    tiles_next: int | None = Field(
+        default=None, description="the tiles_from of the next page of tiles; null when this page reaches the last tile (or has none)"
     )
     photon_tasks: list[PhotonTaskInfo] | None = Field(
         default=None, description="photon jobs: passes x photon_tasks tasks, pass-major (task = pass * photon_tasks + chunk)"
@@ -288,6 +293,7 @@ class FrameInfo(BaseModel):
 
 class FrameList(BaseModel):
     job: str = Field(description="the job's id")
-    frames: list[FrameInfo] = Field(description="every frame, in order")
+    frames: list[FrameInfo] = Field(description="the frames of this page, in order (every frame of a job of up to 50000 tiles)")
     done: int = Field(description="frames done")
     total: int = Field(description="frames in the job")
+    next: int | None = Field(default=None, description="the frame number the next page starts at (?from=); null on the last page")

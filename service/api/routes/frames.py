@@ -10,11 +10,12 @@ while the rest of the sequence renders; it is served as ``NAME.####.exr``
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Path, Response
+from fastapi import APIRouter, Depends, Path, Query, Response
 from fastapi.responses import FileResponse
 
 from ...jobs import FrameInfo, FrameList, FrameState, Job, JobState
 from ...protocol.frames import frame_index, frame_infos
+from ...protocol.tile_pages import tile_fields, tile_states
 from ...users import User
 from ..deps import ApiError, Farm, check_job_owner, current_user, error_responses, get_farm, require_client
 from .jobs import JobPath, _job_or_404
@@ -24,6 +25,8 @@ router = APIRouter(prefix="/v1/jobs", tags=["frames"], dependencies=[Depends(req
 FramePath = Path(..., ge=-1_000_000, le=1_000_000, description="the scene's frame number")
 EXR = {"content": {"image/x-exr": {"schema": {"type": "string", "format": "binary"}}}}
 PNG: dict = {"content": {"image/png": {}}}
+FRAMES_PAGE_TILES = 50_000  # tiles whose states one page of the listing reads, at most
+FRAMES_PAGE_MAX = 1000  # frames in one page, at most
 
 
 def _range_text(job: Job) -> str:
@@ -40,8 +43,21 @@ def _index_or_404(job: Job, frame: int) -> int:
     return i
 
 
-def _frames(farm: Farm, job: Job, indices: list[int] | None = None, with_tiles: bool = False) -> list[FrameInfo]:
-    return frame_infos(job, farm.queue.tiles_hash(job.id), farm.queue.frame_marks(job.id), indices, with_tiles)
+def _frames(farm: Farm, job: Job, indices: list[int], with_tiles: bool = False) -> list[FrameInfo]:
+    """Frames ``indices`` (consecutive), from their own tiles' fields only (all of them with ``with_tiles``,
+    else only the states): a request reads its frames, not the job's every tile (`protocol.tile_pages`)."""
+    if not indices:
+        return []
+    ft = job.frame_tiles or job.counts.total
+    read = tile_fields if with_tiles else tile_states
+    fields = read(farm.queue.r, farm.queue.prefix, job.id, indices[0] * ft, (indices[-1] - indices[0] + 1) * ft)
+    return frame_infos(job, fields, farm.queue.frame_marks(job.id), indices, with_tiles)
+
+
+def frames_page_size(job: Job, limit: int) -> int:
+    """Frames in one page of the listing: ``limit``, fewer where their tiles would be more than `FRAMES_PAGE_TILES`."""
+    ft = job.frame_tiles or job.counts.total
+    return max(1, min(limit, FRAMES_PAGE_TILES // max(1, ft)))
 
 
 def file_name(job: Job, frame: int, padding: int, ext: str) -> str:
@@ -52,11 +68,24 @@ def file_name(job: Job, frame: int, padding: int, ext: str) -> str:
 
 
 @router.get("/{job_id}/frames", response_model=FrameList, responses=error_responses(401, 404, 422, 503))
-def list_frames(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)) -> FrameList:
-    """Every frame of the job, in order, with its state and tile counts."""
+def list_frames(
+    job_id: str = JobPath,
+    start: int | None = Query(
+        default=None, alias="from", ge=-1_000_000, le=1_000_000, description="the frame number to start at (next of the previous page)"
+    ),
+    limit: int = Query(default=FRAMES_PAGE_MAX, ge=1, le=FRAMES_PAGE_MAX, description="frames in the page, at most"),
+    farm: Farm = Depends(get_farm),
+    user: User = Depends(current_user),
+) -> FrameList:
+    """The job's frames in order, with their state and tile counts: every frame of a job of up to 50000 tiles;
+    a bigger job's in pages of up to 50000 tiles' worth of frames (``next``)."""
     job = _job_or_404(farm, job_id, tiles=False, user=user)
-    frames = _frames(farm, job)
-    return FrameList(job=job_id, frames=frames, done=sum(f.state == FrameState.done for f in frames), total=job.frames)
+    first = 0 if start is None else _index_or_404(job, start)
+    last = min(job.frames, first + frames_page_size(job, limit))
+    frames = _frames(farm, job, list(range(first, last)))
+    nxt = job.frame_start + last * job.frame_step if last < job.frames else None
+    done = job.frames_done if job.frames > 1 else int(job.state == JobState.done)
+    return FrameList(job=job_id, frames=frames, done=done, total=job.frames, next=nxt)
 
 
 @router.get("/{job_id}/frames/{frame}", response_model=FrameInfo, responses=error_responses(401, 404, 422, 503))
@@ -123,8 +152,7 @@ def retry_frame(job_id: str = JobPath, frame: int = FramePath, farm: Farm = Depe
 
 def sequence_preview(farm: Farm, job: Job) -> Response:
     """A sequence's job preview: the first frame not done yet (live), or the last frame once all are."""
-    frames = _frames(farm, job)
-    current = next((f for f in frames if f.state != FrameState.done), frames[-1])
+    current = _current_frame(farm, job)
     stored = farm.storage.frame_preview_path(job.id, current.frame)
     if current.state == FrameState.done and stored.is_file():
         return FileResponse(stored, media_type="image/png")
@@ -132,3 +160,13 @@ def sequence_preview(farm: Farm, job: Job) -> Response:
     if png is None:
         raise ApiError(404, f"job {job.id} not found")
     return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})
+
+
+def _current_frame(farm: Farm, job: Job) -> FrameInfo:
+    """The first frame not done in the page of frames that ends at index ``frames_done`` (the last frame once all
+    are done). Only ``frames_done`` frames are done, so one at or before that index is not; frames render in
+    order, so it is mostly that one or just before it. One page's read, whatever the job's length."""
+    last = min(job.frames_done, job.frames - 1)
+    first = max(0, last - frames_page_size(job, FRAMES_PAGE_MAX) + 1)
+    page = _frames(farm, job, list(range(first, last + 1)))
+    return next((f for f in page if f.state != FrameState.done), page[-1])

@@ -32,6 +32,7 @@ from ..deps import (
     require_client,
     require_reader,
 )
+from ..tile_page_replies import TILES_PAGE_MAX, add_tile_page
 from ..uploads import read_body
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(require_client)])
@@ -141,8 +142,20 @@ def list_jobs(
 
 
 @router.get("/{job_id}", response_model=Job, responses=error_responses(401, 404, 422, 503))
-def get_job(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)) -> Job:
-    return _job_or_404(farm, job_id, user=user)
+def get_job(
+    job_id: str = JobPath,
+    tiles: bool = Query(default=True, description="include a page of its tiles (false: the job alone, what a poll needs)"),
+    tiles_from: int = Query(default=0, ge=0, description="the first tile of the page (tiles_next of the previous page)"),
+    tiles_limit: int = Query(default=TILES_PAGE_MAX, ge=1, le=TILES_PAGE_MAX, description="tiles in the page, at most"),
+    farm: Farm = Depends(get_farm),
+    user: User = Depends(current_user),
+) -> Job:
+    """The job, with a page of its tiles (every tile of a job of up to 10000; a frame's: GET .../frames/{n}).
+    No request reads more than ``tiles_limit`` tiles, whatever the job's size (docs/big-jobs.md)."""
+    job = _job_or_404(farm, job_id, tiles=False, user=user)
+    if tiles:
+        add_tile_page(farm.queue, job, tiles_from, tiles_limit)
+    return job
 
 
 @reader_router.get(
