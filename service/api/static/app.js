@@ -619,7 +619,10 @@
     const isSeq = () => !!job && job.frames > 1;
     const frameNo = (i) => job.frame_start + i * job.frame_step;
     const perFrame = () => (isSeq() ? job.frame_tiles : job.counts.total);
-    const shownTiles = () => (!job || !job.tiles ? null : isSeq() ? job.tiles.slice(shown * job.frame_tiles, (shown + 1) * job.frame_tiles) : job.tiles);
+    // A sequence's tile map is the shown frame's tiles, from its frame route (a page of the job's tiles
+    // would not hold a big shot's frame); a still's are the job's, read page by page (tiles_next).
+    let frameTiles = null;
+    const shownTiles = () => (!job ? null : isSeq() ? frameTiles : job.tiles);
     const strip = frameStrip(id, (i, pick) => showFrame(i, pick), (i, url) => {
       shown = i;
       img.src = url;
@@ -694,7 +697,7 @@
     }
 
     function renderDetail() {
-      const t = job && job.tiles && (shownTiles() || [])[selected];
+      const t = (shownTiles() || [])[selected];
       if (!t) return;
       const parts = [h('b', null, isSeq() ? `Frame ${frameNo(shown)} · tile ${selected}` : `Tile ${t.index}`), ` · ${t.state}`];
       if (t.worker) parts.push(` · ${t.worker}`);
@@ -706,6 +709,7 @@
     }
 
     function recount() {
+      if (isSeq()) return; // the job's counts come with the progress events: only the shown frame's tiles are here
       const c = { total: job.tiles.length };
       for (const s of TILE_STATES) c[s] = 0;
       for (const t of job.tiles) c[t.state] = (c[t.state] || 0) + 1;
@@ -746,14 +750,14 @@
       statEls.failed.classList.toggle('stale', c.failed > 0);
       setText(statEls.elapsed, fmtDuration(elapsed(job)));
       const busy = new Set(farm.workers.filter((w) => w.alive && w.job === job.id).map((w) => w.id));
-      for (const t of job.tiles || []) if (t.state === 'rendering' && t.worker) busy.add(t.worker);
+      for (const t of shownTiles() || []) if (t.state === 'rendering' && t.worker) busy.add(t.worker);
       setText(statEls.workers, busy.size);
       setText(statEls.spp, job.spp);
       const pc = job.photon_counts;
       statEls.photons.parentElement.hidden = !pc;
       if (pc) setText(statEls.photons, `${pc.done} / ${pc.total}`);
       stage.hidden = !job.stage || job.stage === 'tiles';
-      const preparing = (job.tiles || []).find((t) => t.phase && t.phase.startsWith('preparing:'));
+      const preparing = (shownTiles() || []).find((t) => t.phase && t.phase.startsWith('preparing:'));
       setText(stage, job.stage === 'photons' ? 'photon pass · gather tiles wait'
         : job.stage === 'gather' ? 'gather'
         : job.stage === 'preparing' ? `preparing the scene${preparing ? ` · ${preparing.phase.slice(10)}` : ''}` : '');
@@ -767,7 +771,7 @@
         logPanel.hidden = false;
         setText($('.log', logPanel), job.log.join('\n'));
       }
-      if (!job.tiles || !cells.length) return;
+      if (!shownTiles() || !cells.length) return;
       shownTiles().forEach((t, n) => {
         const cell = cells[n];
         if (!cell) return;
@@ -826,8 +830,10 @@
     }
 
     function applyTileEvent(d) {
-      if (d.tile == null || !job.tiles || !job.tiles[d.tile]) return false;
-      const t = job.tiles[d.tile];
+      const tiles = shownTiles();
+      const n = d.tile == null ? -1 : isSeq() ? d.tile - shown * job.frame_tiles : d.tile;
+      if (!tiles || !tiles[n]) return isSeq() && d.tile != null; // a sequence's tile of a frame not shown
+      const t = tiles[n];
       if (d.state) t.state = d.state;
       if (d.worker !== undefined && d.state !== 'queued') t.worker = d.worker;
       if (d.state === 'queued') t.worker = null;
@@ -859,6 +865,11 @@
         frames.done = frames.frames.filter((f) => f.state === 'done').length;
         if (d.state === 'done') job.frames_done = frames.done;
         follow();
+      });
+      on('progress', (d) => {
+        if (!isSeq() || d.total == null) return;
+        job.counts = { ...job.counts, done: d.done, total: d.total };
+        schedule();
       });
       on('takeover', (d) => { applyTileEvent({ ...d, state: 'rendering' }); });
       on('retry', () => refetch());
@@ -916,15 +927,48 @@
       detailLine.replaceChildren('Select a tile for its details.');
       schedule();
       refreshPreview();
+      if (isSeq()) loadFrameTiles().then(schedule);
+    }
+
+    // The shown frame's tiles (indexed within the frame); a response for a frame no longer shown is dropped.
+    async function loadFrameTiles() {
+      const want = shown;
+      const info = await api(`/v1/jobs/${id}/frames/${frameNo(want)}`);
+      if (!stopped && want === shown) frameTiles = info.tiles;
+    }
+
+    // The job: a sequence's without tiles (and its frames listing, page by page), a still's with every tile.
+    async function fetchJob() {
+      const head = await api(`/v1/jobs/${id}?tiles=false`);
+      if (head.frames > 1) return head;
+      let page = await api(`/v1/jobs/${id}`);
+      const tiles = page.tiles || [];
+      while (page.tiles_next != null && !stopped) {
+        page = await api(`/v1/jobs/${id}?tiles_from=${page.tiles_next}`);
+        tiles.push(...(page.tiles || []));
+      }
+      return { ...page, tiles };
+    }
+
+    async function fetchFrames() {
+      let page = await api(`/v1/jobs/${id}/frames`);
+      const all = page.frames;
+      while (page.next != null && !stopped) {
+        page = await api(`/v1/jobs/${id}/frames?from=${page.next}`);
+        all.push(...page.frames);
+      }
+      return { ...page, frames: all, next: null };
     }
 
     async function refetch() {
-      const fresh = await api(`/v1/jobs/${id}`);
+      const fresh = await fetchJob();
       if (stopped) return;
       const first = !job;
       job = fresh;
       if (isSeq()) {
-        frames = await api(`/v1/jobs/${id}/frames`);
+        frames = await fetchFrames();
+        if (stopped) return;
+        await loadFrameTiles();
         if (stopped) return;
       }
       if (first || cells.length !== perFrame()) {
