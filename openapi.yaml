@@ -371,6 +371,9 @@ paths:
       tags:
       - jobs
       summary: Get Job
+      description: 'The job, with a page of its tiles (every tile of a job of up to 10000; a frame''s: GET .../frames/{n}).
+
+        No request reads more than ``tiles_limit`` tiles, whatever the job''s size (docs/big-jobs.md).'
       operationId: get_job_v1_jobs__job_id__get
       security:
       - clientToken: []
@@ -385,6 +388,36 @@ paths:
           description: job id
           title: Job Id
         description: job id
+      - name: tiles
+        in: query
+        required: false
+        schema:
+          type: boolean
+          description: 'include a page of its tiles (false: the job alone, what a poll needs)'
+          default: true
+          title: Tiles
+        description: 'include a page of its tiles (false: the job alone, what a poll needs)'
+      - name: tiles_from
+        in: query
+        required: false
+        schema:
+          type: integer
+          minimum: 0
+          description: the first tile of the page (tiles_next of the previous page)
+          default: 0
+          title: Tiles From
+        description: the first tile of the page (tiles_next of the previous page)
+      - name: tiles_limit
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 10000
+          minimum: 1
+          description: tiles in the page, at most
+          default: 10000
+          title: Tiles Limit
+        description: tiles in the page, at most
       responses:
         '200':
           description: Successful Response
@@ -1165,7 +1198,9 @@ paths:
       tags:
       - frames
       summary: List Frames
-      description: Every frame of the job, in order, with its state and tile counts.
+      description: 'The job''s frames in order, with their state and tile counts: every frame of a job of up to 50000 tiles;
+
+        a bigger job''s in pages of up to 50000 tiles'' worth of frames (``next``).'
       operationId: list_frames_v1_jobs__job_id__frames_get
       security:
       - clientToken: []
@@ -1180,6 +1215,29 @@ paths:
           description: job id
           title: Job Id
         description: job id
+      - name: from
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: integer
+            maximum: 1000000
+            minimum: -1000000
+          - type: 'null'
+          description: the frame number to start at (next of the previous page)
+          title: From
+        description: the frame number to start at (next of the previous page)
+      - name: limit
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 1000
+          minimum: 1
+          description: frames in the page, at most
+          default: 1000
+          title: Limit
+        description: frames in the page, at most
       responses:
         '200':
           description: Successful Response
@@ -2548,7 +2606,7 @@ components:
             $ref: '#/components/schemas/FrameInfo'
           type: array
           title: Frames
-          description: every frame, in order
+          description: the frames of this page, in order (every frame of a job of up to 50000 tiles)
         done:
           type: integer
           title: Done
@@ -2557,6 +2615,12 @@ components:
           type: integer
           title: Total
           description: frames in the job
+        next:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Next
+          description: the frame number the next page starts at (?from=); null on the last page
       type: object
       required:
       - job
@@ -2769,7 +2833,14 @@ components:
             type: array
           - type: 'null'
           title: Tiles
-          description: every tile, by index (GET /v1/jobs/{id}; null in lists and other replies)
+          description: 'GET /v1/jobs/{id}: its tiles by index, a page of at most tiles_limit from tiles_from (every tile of
+            a job of up to 10000); null with ?tiles=false, in lists and in other replies'
+        tiles_next:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Tiles Next
+          description: the tiles_from of the next page of tiles; null when this page reaches the last tile (or has none)
         photon_tasks:
           anyOf:
           - items:

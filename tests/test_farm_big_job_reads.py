@@ -62,7 +62,12 @@ def test_the_job_without_tiles_is_small_and_whole_pages_give_each_tile_once(farm
 
 @pytest.mark.parametrize(
     "params, name",
-    [({"tiles_limit": 10_001}, "tiles_limit"), ({"tiles_limit": 0}, "tiles_limit"), ({"tiles_from": -1}, "tiles_from"), ({"tiles": "maybe"}, "tiles")],
+    [
+        ({"tiles_limit": 10_001}, "tiles_limit"),
+        ({"tiles_limit": 0}, "tiles_limit"),
+        ({"tiles_from": -1}, "tiles_from"),
+        ({"tiles": "maybe"}, "tiles"),
+    ],
 )
 def test_bad_tile_page_values_are_422_naming_the_parameter(farm: TestFarm, job_id: str, params: dict, name: str):
     resp = _get(farm, f"/v1/jobs/{job_id}", **params)

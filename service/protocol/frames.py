@@ -24,6 +24,7 @@ frame is through (``resume_state``).
 
 from __future__ import annotations
 
+from collections import Counter
 from typing import Any, NamedTuple, cast
 
 from ..jobs import FrameInfo, FrameState, Job, TileCounts, TileInfo, TileState
@@ -54,9 +55,13 @@ def frame_infos(job: Job, tiles_hash: dict, marks: dict, indices: list[int] | No
     ft = job.frame_tiles or job.counts.total
     out = []
     for i in range(job.frames) if indices is None else indices:
-        tiles = [TileInfo(**{**task_fields(tiles_hash, i * ft + t), "index": t}) for t in range(ft)]
-        by = {s.value: sum(1 for t in tiles if t.state == s) for s in TileState}
-        counts = TileCounts(total=ft, **by)
+        tiles = None
+        if with_tiles:
+            tiles = [TileInfo(**{**task_fields(tiles_hash, i * ft + t), "index": t}) for t in range(ft)]
+            states = Counter(TileState(t.state).value for t in tiles)
+        else:  # the counts only: the state fields, not a model per tile (a page of the listing reads 50 000)
+            states = Counter(tiles_hash.get(f"s:{i * ft + t}") or TileState.queued.value for t in range(ft))
+        counts = TileCounts(total=ft, **{s.value: states.get(s.value, 0) for s in TileState})
         assembled = marks.get(f"a:{i}")
         if job.frames == 1:  # a still: its image is the job's
             assembled = "1" if job.done_at else None
@@ -67,7 +72,7 @@ def frame_infos(job: Job, tiles_hash: dict, marks: dict, indices: list[int] | No
                 state=frame_state(counts, bool(assembled)),
                 counts=counts,
                 assembled_at=ms_to_s(marks.get(f"a:{i}")) or (job.done_at if job.frames == 1 else None),
-                tiles=tiles if with_tiles else None,
+                tiles=tiles,
             )
         )
     return out

@@ -10,7 +10,7 @@ field is its default.
 from __future__ import annotations
 
 import json
-from typing import Any
+from typing import Any, cast
 
 from ..jobs import Job, JobStage, JobState, PhotonTaskInfo, TileCounts, TileInfo, TileState, WorkerInfo, WorkerState
 from ..users import owner_name
@@ -89,7 +89,7 @@ def job_from(h: dict, log: list[str], blocklist: list[str], tiles_hash: dict | N
         stage=JobStage.preparing if _preparing(h, counts, photon_counts) else h.get("stage") or None,
         photon_counts=photon_counts,
         created_at=ms_to_s(h.get("created_at")) or 0.0,
-        **{f"{s.value}_at": ms_to_s(h.get(f"{s.value}_at")) for s in JobState},
+        **cast("dict[str, Any]", {f"{s.value}_at": ms_to_s(h.get(f"{s.value}_at")) for s in JobState}),
         error=h.get("error"),
         log=log,
         blocklist=blocklist,
