@@ -22,7 +22,7 @@ import kernels
 from service.scene import validate_scene
 from service.scene.timeline import scene_at, scene_at_time
 from tests.image_blocks import blocks
-from tests.motion_stills import FRAME, block_error
+from tests.motion_stills import FRAME, average_of_stills, block_error
 from tests.test_motion_disks import q_axis
 from worker.light_motion import PRIM_FLAG_MOVING, SPHERE_ROWS, SURFACE_ROWS
 from worker.motion_blur import shutter_steps
@@ -260,20 +260,9 @@ def render_at(d: dict, **kw) -> np.ndarray:
     return acc.image().rgba.astype(np.float64)
 
 
-def average_of_stills(d: dict, n: int = 16) -> np.ndarray:
-    """The mean of ``n`` stills of ``d`` (shutter closed) at evenly spaced times over the shutter of frame FRAME."""
-    scene = validate_scene(d)
-    out = []
-    for j in range(n):
-        still = scene_at_time(scene, FRAME - 0.5 + (j + 0.5) / n).model_copy(update={"animation": None})
-        still = still.model_copy(update={"integrator": still.integrator.model_copy(update={"seed": 100 + j})})
-        out.append(render_frame(still)[0].rgba.astype(np.float64))
-    return np.mean(out, axis=0)
-
-
 @pytest.mark.parametrize("shape", [DISK, SPHERE], ids=["disk", "sphere"])
 def test_a_moving_emitter_lights_the_floor_as_the_average_of_stills(shape):
-    stills = average_of_stills(over_a_floor(shape, 16, shutter=(0.0, 0.0)))
+    stills = average_of_stills(over_a_floor(shape, 16, shutter=(0.0, 0.0)), n=16)
     blur = render_at(over_a_floor(shape, 128))
     sharp = render_at(over_a_floor(shape, 64, shutter=(0.0, 0.0)))
     err, err_sharp = block_error(blur, stills, 8), block_error(sharp, stills, 8)
@@ -343,7 +332,7 @@ def test_a_keyed_point_light_is_blurred_as_the_average_of_stills(kind):
     scene = scene_at(validate_scene(sliding_point_light(kind, 4)), FRAME)
     steps = shutter_steps(scene)
     assert steps is not None and len(steps) > 2
-    stills = average_of_stills(sliding_point_light(kind, 16, shutter=(0.0, 0.0)))
+    stills = average_of_stills(sliding_point_light(kind, 16, shutter=(0.0, 0.0)), n=16)
     blur = render_at(sliding_point_light(kind, 64))
     sharp = render_at(sliding_point_light(kind, 64, shutter=(0.0, 0.0)))
     err, err_sharp = block_error(blur, stills, 8), block_error(sharp, stills, 8)

@@ -233,20 +233,7 @@ class SceneRenderer:
         other = copy.copy(self)
         other.scene = scene
         other.compiled = dataclasses.replace(self.compiled, camera=camera_vectors(scene, None))
-        other.bvh_built = other.bvh_refit = False
-        other.bvh_seconds = 0.0
-        other.integrator = make_integrator(
-            other.device,
-            scene,
-            other.compiled,
-            other.device_geometry.kernel_args,
-            other.scene_buffers.kernel_args,
-            other.assets,
-            bounds=other.geometry.bounds,
-        )
-        other.device.queue.finish()
-        other.prepare_seconds = time.perf_counter() - t0
-        return other
+        return other._with_new_integrator(t0)
 
     def with_scene_buffers(self, scene: Scene) -> SceneRenderer:
         """This resident geometry rendered as ``scene``, whose shapes' geometry is this renderer's and whose
@@ -280,20 +267,25 @@ class SceneRenderer:
             if held.shape == getattr(cs, part).shape and held.dtype == getattr(cs, part).dtype:
                 setattr(cs, part, held)
         other.compiled = cs
-        other.bvh_built = other.bvh_refit = False
-        other.bvh_seconds = 0.0
-        other.integrator = make_integrator(
-            other.device,
-            scene,
-            cs,
-            other.device_geometry.kernel_args,
-            other.scene_buffers.kernel_args,
-            other.assets,
-            bounds=other.geometry.bounds,
+        return other._with_new_integrator(t0)
+
+    def _with_new_integrator(self, t0: float) -> SceneRenderer:
+        """This copy (`with_camera`, `with_scene_buffers`) with its integrator made over its own scene, compiled
+        scene and buffers (no BVH of its own: built/refit False), ``prepare_seconds`` counted from ``t0``."""
+        self.bvh_built = self.bvh_refit = False
+        self.bvh_seconds = 0.0
+        self.integrator = make_integrator(
+            self.device,
+            self.scene,
+            self.compiled,
+            self.device_geometry.kernel_args,
+            self.scene_buffers.kernel_args,
+            self.assets,
+            bounds=self.geometry.bounds,
         )
-        other.device.queue.finish()
-        other.prepare_seconds = time.perf_counter() - t0
-        return other
+        self.device.queue.finish()
+        self.prepare_seconds = time.perf_counter() - t0
+        return self
 
     def _tile_resources(self) -> None:
         """What a renderer of tiles owns on its queue: the film, sample buffers and integrator."""
