@@ -74,6 +74,7 @@ def test_cancel_mid_enqueue_stops_it_and_retry_enqueues_every_unfinished_tile_ag
     tasks, _, _ = queue.claim_batch("w1", 9, "big")
     queue.complete_many("big", "w1", [(t.tile, t.fence, 0.0) for t in tasks])  # tiles 0-9 done
     assert queue.cancel("big") == "ok"
+    queue.clean_up_all("big")  # the tiles after the cancel's first chunk (tests/test_queue_cleanup.py)
     job = queue.get_job("big", tiles=True)
     assert (job.counts.done, job.counts.cancelled, job.counts.queued) == (10, 2990, 0)
     assert {t.state.value for t in job.tiles[10:]} == {"cancelled"}  # those never enqueued too
@@ -92,8 +93,9 @@ def test_delete_mid_enqueue_leaves_nothing_behind(queue):
     queue.enqueue_more("big")
     assert queue.delete("big") == "ok"
     assert queue.enqueue_more("big")[0] == "gone"
-    assert stream_tiles(queue) == [] and queue.enqueuing_jobs() == []
-    assert queue.r.keys("clfarm:job:big*") == []
+    assert queue.enqueuing_jobs() == [] and queue.r.keys("clfarm:job:big*") == []
+    queue.clean_up_all("big")  # the stream entries of the tiles after the first chunk
+    assert stream_tiles(queue) == [] and queue.r.keys("*big*") == []
 
 
 def test_a_suspended_job_enqueues_nothing_until_resumed(queue):

@@ -56,6 +56,29 @@ class Enqueueing(QueueClient):
         """The jobs with tiles not enqueued yet, oldest first."""
         return cast("list[str]", self.r.zrange(self._k("enqueuing"), 0, -1))
 
+    def clean_up_more(self, job_id: str, chunk: int | None = None) -> tuple[str, int]:
+        """The next chunk of an ended job's per-task clean-up (``lua/cleanup.lua``): (status, tasks left).
+        Status ``more`` (call again) or ``done``. A cancel, a failure or a delete changes the job at once and
+        does its first chunk itself; the tiles after it (a big job's) are visited here, a chunk per script."""
+        size = self.enqueue_chunk if chunk is None else chunk
+        if size < 1:
+            raise ValueError(f"chunk: must be >= 1, not {size}")
+        status, left = self.scripts.cleanup(args=[self.prefix, job_id, size])
+        return str(status), int(left)
+
+    def clean_up_all(self, job_id: str) -> None:
+        """`clean_up_more` until the job's clean-up is done."""
+        while self.clean_up_more(job_id)[0] == "more":
+            pass
+
+    def cleaning_jobs(self) -> list[str]:
+        """The ended jobs (cancelled, failed, deleted) whose per-task clean-up has tasks left."""
+        p = self.r.pipeline(transaction=False)
+        p.zrange(self._k("cleaning"), 0, -1)
+        p.zrange(self._k("deleting"), 0, -1)
+        cleaning, deleting = p.execute()
+        return [*cast("list[str]", cleaning), *cast("list[str]", deleting)]
+
     def tiles_to_enqueue(self, job_id: str) -> bool:
         """Whether the job has tiles that `enqueue_more` has not reached yet."""
         return bool(self.r.hexists(self._k("job", job_id), "enqueued"))

@@ -98,6 +98,7 @@ class Frames:
     r: Any
     prefix: str
     scripts: Any
+    enqueue_chunk: int
 
     def _fk(self, job_id: str) -> str:
         return f"{self.prefix}:job:{job_id}:frames"
@@ -128,6 +129,10 @@ class Frames:
     def retry_frame(self, job_id: str, index: int) -> tuple[str, int]:
         """('ok', tiles requeued), or ('missing' | 'still' | 'no_frame' | the state that cannot be retried, 0)."""
         status, n = self.scripts.retry_frame(args=[self.prefix, job_id, int(index)])
+        if status == "cleaning":  # see Queue.retry
+            while self.scripts.cleanup(args=[self.prefix, job_id, self.enqueue_chunk])[0] == "more":
+                pass
+            status, n = self.scripts.retry_frame(args=[self.prefix, job_id, int(index)])
         return status, int(n)
 
     def count_bvh_build(self, job_id: str, refit: bool = False) -> None:

@@ -245,16 +245,23 @@ class Queue(
         return JobList(jobs=jobs, next_cursor=int(page[-1][1]) if more and page else None)
 
     def cancel(self, job_id: str) -> str:
-        """'ok', 'missing', or the state that cannot be cancelled."""
+        """'ok', 'missing', or the state that cannot be cancelled. The job is cancelled at once (claims skip its
+        tasks, uploads are refused); its tasks after the first ``enqueue_chunk`` are cleaned up by
+        `clean_up_more` (the API's `Enqueuer.kick_cleanup` and recovery loop; see `Enqueueing`)."""
         return self.scripts.cancel(args=[self.prefix, job_id])
 
     def retry(self, job_id: str) -> tuple[str, int]:
         """('ok', tiles requeued), or ('missing' | the state that cannot be retried, 0). The first
         ``enqueue_chunk`` tiles are enqueued now, the rest by `enqueue_more` (see `Enqueueing`)."""
         status, n = self.scripts.retry(args=[self.prefix, job_id, self.enqueue_chunk])
+        if status == "cleaning":  # cancelled or failed a moment ago: its clean-up ends first, a chunk a script
+            self.clean_up_all(job_id)
+            status, n = self.scripts.retry(args=[self.prefix, job_id, self.enqueue_chunk])
         return status, int(n)
 
     def delete(self, job_id: str) -> str:
+        """'ok', 'missing' or 'assembling'. The job is gone at once; a big one's stream entries and tile hash
+        leave by `clean_up_more` (as for `cancel`)."""
         return self.scripts.delete(args=[self.prefix, job_id])
 
     # -- worker side ------------------------------------------------------------------------

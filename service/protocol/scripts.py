@@ -26,6 +26,7 @@ from redis.commands.core import Script
 SCRIPT_NAMES = (
     "submit",
     "enqueue",
+    "cleanup",
     "claim",
     "renew",
     "complete",
@@ -77,6 +78,7 @@ class Scripts:
 
     submit: Script
     enqueue: Script
+    cleanup: Script
     claim: Script
     renew: Script
     complete: Script

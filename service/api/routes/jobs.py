@@ -168,6 +168,7 @@ def cancel_job(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User
         raise ApiError(404, f"job {job_id} not found")
     if status != "ok":
         raise ApiError(409, f"job {job_id} is {status}; only queued or running jobs can be cancelled")
+    farm.enqueuer.kick_cleanup(job_id)  # a big job's tasks after the first chunk
     return _job_or_404(farm, job_id, tiles=False)
 
 
@@ -192,6 +193,7 @@ def delete_job(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User
         raise ApiError(404, f"job {job_id} not found")
     if status != "ok":
         raise ApiError(409, f"job {job_id} is {status}; delete it once it has been assembled")
+    farm.enqueuer.kick_cleanup(job_id)  # a big job's stream entries and tile hash
     farm.queue.forget_render(job_id)  # a deleted job is no render cache answer
     farm.storage.delete_job(job_id)
     farm.assembler.forget(job_id)

@@ -1,3 +1,7 @@
+-- ARGV: P, jid. The job is gone at once for every reader (its hash, indexes and logs); the stream
+-- entries of its tiles go now for a job of at most one clean-up chunk (chunk_of), else by
+-- lua/cleanup.lua in chunks from P:deleted:<jid> (cursor, total) and its renamed tile hash
+-- P:deleted:<jid>:tiles (the jobs of P:deleting; every API's recovery loop continues them).
 local jid = ARGV[2]
 local jk = jkey(jid)
 local state = redis.call('HGET', jk, 'state')
@@ -10,10 +14,24 @@ if not idem then
 end
 if idem and redis.call('GET', idem) == jid then redis.call('DEL', idem) end
 stop_enqueue(jid)
-purge(jid)
+redis.call('ZREM', P .. ':cleaning', jid)  -- its clean-up is the delete's now
+local ptk = tkey(jid, 'photon')
+for n = 0, total_of(jid, 'photon') - 1 do purge_task(ptk, n) end
+local tk, total, chunk = tkey(jid, 'tile'), total_of(jid, 'tile'), chunk_of(jid)
+if total <= chunk then
+  for n = 0, total - 1 do purge_task(tk, n) end
+  redis.call('UNLINK', tk)
+elseif redis.call('EXISTS', tk) == 1 then
+  local dk = P .. ':deleted:' .. jid
+  redis.call('UNLINK', dk .. ':tiles')  -- (an id is never reused; this only makes the rename safe)
+  redis.call('RENAME', tk, dk .. ':tiles')
+  redis.call('HSET', dk, 'cursor', 0, 'total', total, 'chunk', chunk)
+  redis.call('ZADD', P .. ':deleting', NOW, jid)
+end
 redis.call('ZREM', P .. ':jobs', jid)
 redis.call('ZREM', P .. ':jobs:owner:' .. owner_of(redis.call('HGET', jk, 'owner')), jid)
 redis.call('ZREM', P .. ':jobs:' .. state, jid)
-redis.call('DEL', jk, tkey(jid, 'tile'), tkey(jid, 'photon'), jk .. ':events', jk .. ':log',
-  jk .. ':workerfails', jk .. ':blocklist', jk .. ':finalize', jk .. ':tasklogs', jk .. ':frames')
+-- UNLINK: a big hash (a sequence's frames, its task logs) is freed off Redis's main thread
+redis.call('UNLINK', jk, ptk, jk .. ':events', jk .. ':log', jk .. ':workerfails', jk .. ':blocklist',
+  jk .. ':finalize', jk .. ':tasklogs', jk .. ':frames')
 return 'ok'

@@ -122,40 +122,67 @@ local function owns(sk, id, worker)
   return #p > 0 and p[1][2] == worker
 end
 
--- Remove the task entries of unfinished tiles that no worker holds (a held one
--- is dropped by its worker's release, or at takeover, since its job is over).
-local function purge(jid)
-  for _, kind in ipairs(KINDS) do
-    local tk = tkey(jid, kind)
-    for n = 0, total_of(jid, kind) - 1 do
-      local id, sk = redis.call('HGET', tk, 'x:' .. n), redis.call('HGET', tk, 'xs:' .. n)
-      if id and sk and #redis.call('XPENDING', sk, 'workers', id, id, 1) == 0 then redis.call('XDEL', sk, id) end
-    end
+-- A task's entry leaves its stream unless a worker holds it (a held one is dropped by its
+-- worker's release, or at takeover, since its job is over).
+local function purge_task(tk, n)
+  local id, sk = redis.call('HGET', tk, 'x:' .. n), redis.call('HGET', tk, 'xs:' .. n)
+  if id and sk and #redis.call('XPENDING', sk, 'workers', id, id, 1) == 0 then redis.call('XDEL', sk, id) end
+end
+
+-- Tasks a clean-up chunk visits at most: the job's enqueue chunk (submit.lua keeps it), 5000 for older jobs.
+local function chunk_of(jid) return tonumber(redis.call('HGET', jkey(jid), 'chunk') or '') or 5000 end
+
+-- A task neither done nor failed (waiting ones too) stops: the job has ended without it. One that
+-- waits in the queue for its retry after a failed attempt (it has an error) is failed; the others
+-- (never started, or cut short mid-attempt) are cancelled.
+local function abandon_task(jid, kind, tk, n)
+  purge_task(tk, n)
+  local s = redis.call('HGET', tk, 's:' .. n)
+  if not s then  -- never enqueued (counted queued): see enqueue_chunk
+    s = 'queued'
+    redis.call('HSET', tk, 's:' .. n, s)
+  end
+  if s == 'queued' and redis.call('HEXISTS', tk, 'e:' .. n) == 1 then
+    task_state(jid, kind, n, 'failed')
+  elseif s ~= 'done' and s ~= 'failed' then
+    task_state(jid, kind, n, 'cancelled')
   end
 end
 
--- Tasks neither done nor failed (waiting ones too) stop: the job has ended without them.
--- One that waits in the queue for its retry after a failed attempt (it has an error) is
--- failed; the others (never started, or cut short mid-attempt) are cancelled.
+-- A job that ended (cancelled, failed) has its tiles cleaned up in chunks (docs/big-jobs.md): the
+-- job's field 'cleanup' is the next tile index to visit and P:cleaning lists the jobs that have one;
+-- a chunk visits [cleanup, cleanup + chunk) and moves the field on in the same script (lua/cleanup.lua,
+-- continued by every API's recovery loop). The job's state changed before the first chunk, so claims
+-- drop its entries from then on (claim.lua: not active) and uploads are refused. Tiles left to visit.
+local function abandon_chunk(jid, chunk)
+  local jk, tk = jkey(jid), tkey(jid, 'tile')
+  local from = tonumber(redis.call('HGET', jk, 'cleanup') or '')
+  if not from then return 0 end
+  local total = total_of(jid, 'tile')
+  local to = math.min(total, from + chunk)
+  for n = from, to - 1 do abandon_task(jid, 'tile', tk, n) end
+  if to >= total then
+    redis.call('HDEL', jk, 'cleanup')
+    redis.call('ZREM', P .. ':cleaning', jid)
+  else
+    redis.call('HSET', jk, 'cleanup', to)
+  end
+  return total - to
+end
+
+-- The job has ended without its unfinished tasks: nothing more is enqueued, its photon tasks (few)
+-- stop now, its tiles from the first chunk on (the rest by lua/cleanup.lua).
 local function abandon(jid)
   stop_enqueue(jid)
-  purge(jid)
-  for _, kind in ipairs(KINDS) do
-    local tk = tkey(jid, kind)
-    for n = 0, total_of(jid, kind) - 1 do
-      local s = redis.call('HGET', tk, 's:' .. n)
-      if not s then  -- never enqueued (counted queued): see enqueue_chunk
-        s = 'queued'
-        redis.call('HSET', tk, 's:' .. n, s)
-      end
-      if s == 'queued' and redis.call('HEXISTS', tk, 'e:' .. n) == 1 then
-        task_state(jid, kind, n, 'failed')
-      elseif s ~= 'done' and s ~= 'failed' then
-        task_state(jid, kind, n, 'cancelled')
-      end
-    end
-  end
+  local ptk = tkey(jid, 'photon')
+  for n = 0, total_of(jid, 'photon') - 1 do abandon_task(jid, 'photon', ptk, n) end
+  redis.call('HSET', jkey(jid), 'cleanup', 0)
+  redis.call('ZADD', P .. ':cleaning', tonumber(redis.call('HGET', jkey(jid), 'seq') or '0'), jid)
+  abandon_chunk(jid, chunk_of(jid))
 end
+
+-- Whether the job's clean-up (abandon_chunk) has tiles left: a retry waits for its end (Queue.retry).
+local function cleaning(jid) return redis.call('HEXISTS', jkey(jid), 'cleanup') == 1 end
 
 local function fail_job(jid, msg)
   redis.call('HSET', jkey(jid), 'error', msg)

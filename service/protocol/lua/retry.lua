@@ -5,6 +5,8 @@ local jk = jkey(jid)
 local state = redis.call('HGET', jk, 'state')
 if not state then return {'missing', '0'} end
 if state ~= 'failed' and state ~= 'cancelled' then return {state, '0'} end
+if cleaning(jid) then return {'cleaning', '0'} end  -- Queue.retry finishes the clean-up (lua/cleanup.lua) first
+redis.call('HSET', jk, 'chunk', chunk)
 redis.call('DEL', jk .. ':blocklist', jk .. ':workerfails')
 redis.call('HDEL', jk, 'error')
 set_state(jid, 'queued')

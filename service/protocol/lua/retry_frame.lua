@@ -7,6 +7,7 @@ local jk = jkey(jid)
 local state = redis.call('HGET', jk, 'state')
 if not state then return {'missing', '0'} end
 if state ~= 'failed' and state ~= 'cancelled' and state ~= 'done' then return {state, '0'} end
+if cleaning(jid) then return {'cleaning', '0'} end  -- Queue.retry_frame finishes the clean-up first
 local ft = frame_tiles_of(jid)
 if ft <= 0 then return {'still', '0'} end
 if i >= tonumber(redis.call('HGET', jk, 'frames') or '1') then return {'no_frame', '0'} end

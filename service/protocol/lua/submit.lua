@@ -25,6 +25,7 @@ end
 redis.call('ZADD', P .. ':jobs', seq, jid)
 redis.call('ZADD', P .. ':jobs:owner:' .. user, seq, jid)
 set_state(jid, 'queued')
+redis.call('HSET', jk, 'chunk', chunk)  -- the clean-up's chunk too (chunk_of)
 local sk = ensure_band(pri)
 local stage = nil
 local left = 0
