@@ -11,7 +11,7 @@ import time
 import pytest
 from farm_fixtures import TestFarm, start_farm, tiny_scene
 
-from service.protocol.queue import connect
+from service.protocol.queue import Queue, connect
 
 BAND = "clfarm:tasks:050"
 
@@ -52,7 +52,30 @@ def test_an_api_killed_mid_enqueue_is_continued_by_its_restart_every_tile_once(f
     assert set(tickets) == {"1"}  # each enqueued once
     assert farm.client.job(jid)["counts"]["queued"] == total
     assert farm.client.cancel(jid)["state"] == "cancelled"
-    assert r.xlen(BAND) == 0 and r.zcard("clfarm:enqueuing") == 0
+    assert r.zcard("clfarm:enqueuing") == 0
+    wait_until(lambda: r.xlen(BAND) == 0, 60, "the cancel's clean-up (the API's thread) done")
+    r.close()
+
+
+def test_an_api_killed_mid_clean_up_is_finished_by_its_restart(farm: TestFarm):
+    r = connect(farm.redis_url)
+    total = (256 // 8) ** 2  # 1024 tiles: 21 chunks of 50
+    jid = farm.client.submit(tiny_scene(256, 256, tile=8), require_tags="no-such-worker")["id"]
+    jk = f"clfarm:job:{jid}"
+    wait_until(lambda: not r.hexists(jk, "enqueued"), 60, "the API's enqueue done")
+    os.kill(farm.api.pid, signal.SIGKILL)
+    farm.api.wait(10)
+    # What a cancel leaves when its API dies right after it: the state changed, one chunk cleaned up.
+    assert Queue(r, enqueue_chunk=50).cancel(jid) == "ok"
+    assert r.hget(jk, "cleanup") == "50" and r.zrange("clfarm:cleaning", 0, -1) == [jid]
+    farm.start_api()
+    wait_until(lambda: not r.hexists(jk, "cleanup"), 60, "the restarted API's clean-up done")
+    assert r.xlen(BAND) == 0 and r.zcard("clfarm:cleaning") == 0
+    assert farm.client.job(jid)["counts"]["cancelled"] == total
+    farm.client.delete(jid)
+    assert not r.exists(jk)  # gone at once; its tile hash (1024 tiles > 50) goes in chunks, by the API's thread
+    wait_until(lambda: r.keys(f"*{jid}*") == [], 60, "the delete's clean-up done")
+    assert r.zcard("clfarm:deleting") == 0
     r.close()
 
 
