@@ -3,8 +3,8 @@
 On a private redis-server (no AOF), a job of TASKS tiles (default 100 000) submitted
 with an enqueue chunk of CHUNK (default settings.enqueue_chunk): the submit's time, each
 further chunk's (median and max: each is one Redis script, which holds Redis alone), the
-Redis memory per task queued (INFO memory), then a cancel, a retry (its first chunk and
-the rest) and a delete, each timed. With ``--done`` the tiles are then claimed and completed
+Redis memory per task queued (INFO memory), then a cancel and its clean-up chunks, a retry (its first chunk and
+the rest) and a delete and its clean-up chunks, each timed. With ``--done`` the tiles are then claimed and completed
 65 at a time (the claim and batch-completion scripts workers use) and the memory per done
 task is printed too (what a finished job keeps until it is deleted).
 """
@@ -32,6 +32,17 @@ def _timed(fn, *args):
 
 def _memory(q: Queue) -> int:
     return int(q.r.info("memory")["used_memory"])
+
+
+def _clean_up(q: Queue) -> str:
+    """The clean-up chunks after a cancel or delete (each one script): 'N chunks, median, max'."""
+    chunks = []
+    while True:
+        (status, _), ms = _timed(q.clean_up_more, "big")
+        chunks.append(ms)
+        if status != "more":
+            break
+    return f"{len(chunks)} chunks (median {statistics.median(chunks):.0f} ms, max {max(chunks):.0f} ms)"
 
 
 def main(tasks: int, chunk: int, done: bool) -> None:
@@ -62,10 +73,15 @@ def main(tasks: int, chunk: int, done: bool) -> None:
                 print(f"claimed and completed in {time.perf_counter() - t:.1f} s: {(_memory(q) - base) / tasks:.0f} B a task done")
                 return
             _, cancel = _timed(q.cancel, "big")
+            cancel_rest = _clean_up(q)
             _, retry = _timed(q.retry, "big")
             _, rest = _timed(q.enqueue_all, "big")
             _, delete = _timed(q.delete, "big")
-            print(f"cancel {cancel:.0f} ms, retry {retry:.0f} ms + {rest:.0f} ms in chunks, delete {delete:.0f} ms")
+            delete_rest = _clean_up(q)
+            print(
+                f"cancel {cancel:.0f} ms + clean-up {cancel_rest}, retry {retry:.0f} ms + {rest:.0f} ms in chunks, "
+                f"delete {delete:.0f} ms + clean-up {delete_rest}"
+            )
         finally:
             server.stop()
 
