@@ -96,3 +96,46 @@ def test_a_small_job_is_cleaned_up_by_its_cancel_and_delete_alone(queue):
     assert queue.cleaning_jobs() == [] and stream_tiles(queue) == []
     assert queue.delete("small") == "ok"
     assert queue.r.keys("*small*") == [] and queue.cleaning_jobs() == []
+
+
+def band_tiles(q: Queue, band: str) -> list[int]:
+    return [int(f["tile"]) for _, f in q.r.xrange(band)] if q.r.exists(band) else []
+
+
+def test_suspend_resume_and_priority_of_a_big_job_go_in_chunks(queue):
+    queue.heartbeat("w1", {"host": "test"})
+    queue.submit("big", priority=50, tiles=TILES, fields=FIELDS)
+    assert queue.enqueue_all("big") == "done"
+    held = queue.claim("w1")[0]
+    assert held is not None and held.tile == 0
+    assert queue.control_job("big", suspended=True)[0] == "ok"
+    assert queue.get_job("big", tiles=False).suspended
+    assert queue.r.hget("clfarm:job:big", "control") == "500"  # one chunk in the script
+    assert queue.claim("w1", scan=8)[0] is None  # claims skip (park) a suspended job's entries at once
+    queue.clean_up_all("big")
+    assert stream_tiles(queue) == [0]  # only the held one
+    assert queue.cleaning_jobs() == []
+    # Resumed at a new priority before the pass ends: the pass starts over and ends with every queued tile once.
+    assert queue.control_job("big", priority=80) == ("ok", 0, 0)  # suspended: nothing moves
+    assert queue.control_job("big", suspended=False) == ("ok", 0, 499)  # the first chunk of the resume (tile 0 is held)
+    assert queue.cleaning_jobs() == ["big"]
+    assert queue.control_job("big", priority=60)[0] == "ok"  # mid-pass: the pass restarts at the new priority
+    queue.clean_up_all("big")
+    assert band_tiles(queue, BAND) == [0] and sorted(band_tiles(queue, "clfarm:tasks:060")) == list(range(1, TILES))
+    assert band_tiles(queue, "clfarm:tasks:080") == []
+    claimed = []
+    while tasks := queue.claim_batch("w1", 64, "big")[0]:
+        claimed += [t.tile for t in tasks]
+    assert sorted(claimed) == list(range(1, TILES))  # every queued tile once, none lost
+    assert queue.cleaning_jobs() == []
+
+
+def test_a_cancel_mid_control_pass_stops_it(queue):
+    queue.submit("big", priority=50, tiles=TILES, fields=FIELDS)
+    queue.enqueue_all("big")
+    queue.control_job("big", priority=70)
+    assert queue.cancel("big") == "ok"
+    assert not queue.r.hexists("clfarm:job:big", "control") and queue.cleaning_jobs() == ["big"]
+    queue.clean_up_all("big")
+    assert queue.get_job("big", tiles=False).counts.cancelled == TILES
+    assert stream_tiles(queue) == [] and band_tiles(queue, "clfarm:tasks:070") == []

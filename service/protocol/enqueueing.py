@@ -59,7 +59,8 @@ class Enqueueing(QueueClient):
     def clean_up_more(self, job_id: str, chunk: int | None = None) -> tuple[str, int]:
         """The next chunk of an ended job's per-task clean-up (``lua/cleanup.lua``): (status, tasks left).
         Status ``more`` (call again) or ``done``. A cancel, a failure or a delete changes the job at once and
-        does its first chunk itself; the tiles after it (a big job's) are visited here, a chunk per script."""
+        does its first chunk itself; the tiles after it (a big job's) are visited here, a chunk per script.
+        The same for a priority or suspension change (`control_job`): the queued tiles after its first chunk."""
         size = self.enqueue_chunk if chunk is None else chunk
         if size < 1:
             raise ValueError(f"chunk: must be >= 1, not {size}")
@@ -72,12 +73,12 @@ class Enqueueing(QueueClient):
             pass
 
     def cleaning_jobs(self) -> list[str]:
-        """The ended jobs (cancelled, failed, deleted) whose per-task clean-up has tasks left."""
+        """The ended jobs (cancelled, failed, deleted) whose per-task clean-up has tasks left, and the
+        active ones whose priority or suspension change has tiles left to bring in line (`control_job`)."""
         p = self.r.pipeline(transaction=False)
-        p.zrange(self._k("cleaning"), 0, -1)
-        p.zrange(self._k("deleting"), 0, -1)
-        cleaning, deleting = p.execute()
-        return [*cast("list[str]", cleaning), *cast("list[str]", deleting)]
+        for what in ("cleaning", "deleting", "controlling"):
+            p.zrange(self._k(what), 0, -1)
+        return [job for jobs in p.execute() for job in cast("list[str]", jobs)]
 
     def tiles_to_enqueue(self, job_id: str) -> bool:
         """Whether the job has tiles that `enqueue_more` has not reached yet."""

@@ -13,6 +13,12 @@ once, a claim that meets one (a requeue, a dependency opening) parks it (no
 attempt is charged), and its tasks in hand run to the end and are stored. Resuming
 enqueues every queued task again at the job's priority.
 
+*Big jobs*: the script makes the change itself (a claim parks a suspended job's entries from
+then on) and brings the job's photon tasks and first ``enqueue_chunk`` tiles in line; the
+tiles after them follow a chunk per script (``control_chunk`` in ``lua/job_gates.lua``,
+`Queue.clean_up_more`, run by the API's thread and recovery loop), so for a bigger job the
+counts returned are those of the first chunk (docs/big-jobs.md).
+
 *Why waiting* (`explain_waits`): an active job with queued tasks says
 ``suspended``, or that no live worker may claim it (none alive, all draining or
 disabled, or none with its required tags). It is computed when a job is read, from

@@ -244,6 +244,7 @@ async def patch_job(request: Request, job_id: str = JobPath, farm: Farm = Depend
         raise ApiError(404, f"job {job_id} not found")
     if status != "ok":
         raise ApiError(409, f"job {job_id} is {status}; only queued or running jobs can change priority or be suspended")
+    farm.enqueuer.kick_cleanup(job_id)  # a big job's queued tiles after the first chunk follow the change
     return await run_in_threadpool(_job_or_404, farm, job_id, False)
 
 

@@ -15,6 +15,7 @@ end
 if idem and redis.call('GET', idem) == jid then redis.call('DEL', idem) end
 stop_enqueue(jid)
 redis.call('ZREM', P .. ':cleaning', jid)  -- its clean-up is the delete's now
+redis.call('ZREM', P .. ':controlling', jid)
 local ptk = tkey(jid, 'photon')
 for n = 0, total_of(jid, 'photon') - 1 do purge_task(ptk, n) end
 local tk, total, chunk = tkey(jid, 'tile'), total_of(jid, 'tile'), chunk_of(jid)

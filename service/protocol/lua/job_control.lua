@@ -2,6 +2,10 @@
 -- Changes a queued or running job's priority and/or suspension in one step:
 -- {'ok', tasks moved to the new priority's stream, tasks re-enqueued by a resume},
 -- or {'missing'} / {state} (a job that has ended or is assembling).
+-- The change itself is made here (claims park a suspended job's entries from now on); the queued
+-- tasks are brought in line with it by control_chunk (job_gates.lua): its photon tasks and first
+-- chunk of tiles here, the rest by lua/cleanup.lua (P:controlling), so for a job bigger than one
+-- chunk the counts returned are those of the first chunk.
 local jid, pri, susp = ARGV[2], ARGV[3], ARGV[4]
 if pri ~= '' then
   local v = tonumber(pri)
@@ -13,57 +17,32 @@ local state = redis.call('HGET', jk, 'state')
 if not state then return {'missing'} end
 if not active(state) then return {state} end
 
--- Every queued task of the job whose entry no worker has read yet.
-local function undelivered(fn)
-  for _, kind in ipairs(KINDS) do
-    local tk = tkey(jid, kind)
-    for n = 0, total_of(jid, kind) - 1 do
-      if redis.call('HGET', tk, 's:' .. n) == 'queued' then
-        local id, sk = redis.call('HGET', tk, 'x:' .. n), redis.call('HGET', tk, 'xs:' .. n)
-        local delivered = id and sk and #redis.call('XPENDING', sk, 'workers', id, id, 1) > 0
-        if not delivered then fn(kind, tk, n, id, sk) end
-      end
-    end
-  end
-end
-
-local moved, resumed = 0, 0
+local changed, old_pri = false, nil
 if pri ~= '' then
-  local old = tonumber(redis.call('HGET', jk, 'priority') or '0')
-  local new = tonumber(pri)
-  if old ~= new then
-    redis.call('HSET', jk, 'priority', new)
-    local nsk = ensure_band(new)
-    -- Queued entries move to the new level's stream (same ticket: still the current one);
-    -- tasks in hand finish where they are, and any requeue uses the new priority.
-    undelivered(function(kind, tk, n, id, sk)
-      if id and sk and sk ~= nsk then
-        redis.call('XDEL', sk, id)
-        local nid = redis.call('XADD', nsk, '*', 'job', jid, 'kind', kind, 'tile', n, 'ticket', redis.call('HGET', tk, 't:' .. n))
-        redis.call('HSET', tk, 'x:' .. n, nid, 'xs:' .. n, nsk)
-        moved = moved + 1
-      end
-    end)
-    emit(jid, 'priority', {priority = new, previous = old, moved = moved})
-    ring()
+  old_pri = tonumber(redis.call('HGET', jk, 'priority') or '0')
+  if old_pri ~= tonumber(pri) then
+    redis.call('HSET', jk, 'priority', tonumber(pri))
+    changed = true
+  else
+    old_pri = nil
   end
 end
+local suspending, resuming = false, false
 if susp == '1' and not is_suspended(jk) then
   redis.call('HSET', jk, 'suspended', '1', 'suspended_at', NOW)
-  -- Queued tasks leave the streams now (the queue depth stays true); tasks in hand finish.
-  undelivered(function(kind, tk, n, id, sk)
-    if id and sk then redis.call('XDEL', sk, id) end
-    redis.call('HDEL', tk, 'x:' .. n, 'xs:' .. n)
-  end)
-  emit(jid, 'suspended', {suspended = true})
+  suspending, changed = true, true
 elseif susp == '0' and is_suspended(jk) then
   redis.call('HDEL', jk, 'suspended', 'suspended_at')
-  local sk = ensure_band(redis.call('HGET', jk, 'priority'))
-  undelivered(function(kind, tk, n, id, xsk)
-    if id and xsk then redis.call('XDEL', xsk, id) end
-    enqueue(jid, kind, n, sk)
-    resumed = resumed + 1
-  end)
+  resuming, changed = true, true
+end
+if not changed then return {'ok', '0', '0'} end
+local moved, resumed = control_start(jid)
+if old_pri then
+  emit(jid, 'priority', {priority = tonumber(pri), previous = old_pri, moved = moved})
+  ring()
+end
+if suspending then emit(jid, 'suspended', {suspended = true}) end
+if resuming then
   emit(jid, 'suspended', {suspended = false, requeued = resumed})
   ring()
 end

@@ -174,6 +174,8 @@ end
 -- stop now, its tiles from the first chunk on (the rest by lua/cleanup.lua).
 local function abandon(jid)
   stop_enqueue(jid)
+  redis.call('HDEL', jkey(jid), 'control')  -- a priority or suspension pass (job_gates.lua) has no more to do
+  redis.call('ZREM', P .. ':controlling', jid)
   local ptk = tkey(jid, 'photon')
   for n = 0, total_of(jid, 'photon') - 1 do abandon_task(jid, 'photon', ptk, n) end
   redis.call('HSET', jkey(jid), 'cleanup', 0)
