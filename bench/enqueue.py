@@ -3,7 +3,8 @@
 On a private redis-server (no AOF), a job of TASKS tiles (default 100 000) submitted
 with an enqueue chunk of CHUNK (default settings.enqueue_chunk): the submit's time, each
 further chunk's (median and max: each is one Redis script, which holds Redis alone), the
-Redis memory per task queued (INFO memory), then a cancel and its clean-up chunks, a retry (its first chunk and
+Redis memory per task queued (INFO memory), then a suspend, a resume and a priority change
+(each with its chunks), a cancel and its clean-up chunks, a retry (its first chunk and
 the rest) and a delete and its clean-up chunks, each timed. With ``--done`` the tiles are then claimed and completed
 65 at a time (the claim and batch-completion scripts workers use) and the memory per done
 task is printed too (what a finished job keeps until it is deleted).
@@ -72,6 +73,11 @@ def main(tasks: int, chunk: int, done: bool) -> None:
                     q.complete_many("big", "w1", [(x.tile, x.fence, 0.0) for x in tasks_])
                 print(f"claimed and completed in {time.perf_counter() - t:.1f} s: {(_memory(q) - base) / tasks:.0f} B a task done")
                 return
+            control = []
+            for what, change in (("suspend", {"suspended": True}), ("resume", {"suspended": False}), ("priority", {"priority": 70})):
+                _, ms = _timed(lambda change=change: q.control_job("big", **change))
+                control.append(f"{what} {ms:.0f} ms + clean-up {_clean_up(q)}")
+            print("; ".join(control))
             _, cancel = _timed(q.cancel, "big")
             cancel_rest = _clean_up(q)
             _, retry = _timed(q.retry, "big")
