@@ -139,3 +139,18 @@ def test_a_cancel_mid_control_pass_stops_it(queue):
     queue.clean_up_all("big")
     assert queue.get_job("big", tiles=False).counts.cancelled == TILES
     assert stream_tiles(queue) == [] and band_tiles(queue, "clfarm:tasks:070") == []
+
+
+def test_a_big_job_failed_by_its_last_attempt_is_cleaned_up_in_chunks(redis_server):
+    q = Queue(connect(redis_server.url), lease_seconds=30, enqueue_chunk=500, max_attempts=1)
+    q.heartbeat("w1", {"host": "test"})
+    q.submit("big", priority=50, tiles=TILES, fields=FIELDS)
+    task = q.claim("w1")[0]
+    assert task is not None and q.fail("w1", task, "boom", []) == "failed"
+    assert q.get_job("big", tiles=False).state.value == "failed"
+    assert q.cleaning_jobs() == ["big"] and q.claim("w1")[0] is None  # the rest skipped at once
+    q.clean_up_all("big")
+    job = q.get_job("big", tiles=False)
+    assert (job.counts.failed, job.counts.cancelled, job.counts.queued) == (1, TILES - 1, 0)
+    assert stream_tiles(q) == [] and q.cleaning_jobs() == []
+    q.r.close()
