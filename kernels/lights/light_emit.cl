@@ -18,7 +18,8 @@
 // environment 4 pi * pi R^2 * L / pmf. The caller divides by the photon count.
 // Under an open shutter (built with -DSCENE_MOTION) the photons of a pass leave the lights in
 // their state at the pass's time: a moving emitter where it is then (its area then), a keyed
-// point or spot light's position, axis, cone and intensity then.
+// point or spot light's position, axis, cone and intensity then, a keyed directional light's
+// direction, angular radius and irradiance then.
 #ifndef LIGHTS_LIGHT_EMIT_CL
 #define LIGHTS_LIGHT_EMIT_CL
 
@@ -46,7 +47,9 @@ inline int light_emit(const SceneData* sd, float u_sel, float2 u_pos, float2 u_d
     float4 pc = sd->lights[LIGHT_REC_FLOAT4S * light + LIGHT_REC_POSITION / 4];   // position, cos_outer
     float4 dc = sd->lights[LIGHT_REC_FLOAT4S * light + LIGHT_REC_DIRECTION / 4];  // axis, cos_inner
 #ifdef SCENE_MOTION
-    if ((flags & PRIM_FLAG_MOVING) && (type == LIGHT_POINT || type == LIGHT_SPOT)) {  // a keyed light: its state then
+    // a keyed point, spot or directional light: its state then (a directional light's travel direction, angular
+    // radius and irradiance ride in the same rows as a spot's axis, cutoff and intensity: worker/light_keys.py)
+    if ((flags & PRIM_FLAG_MOVING) && (type == LIGHT_POINT || type == LIGHT_SPOT || type == LIGHT_DIRECTIONAL)) {
         const MovingPointLight ml = light_moving_point_light(sd, light, time, 1);
         pc = (float4)(ml.p, ml.cos_outer);
         dc = (float4)(ml.axis, ml.cos_inner);
