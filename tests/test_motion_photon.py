@@ -6,6 +6,8 @@ shutter; kernels/integrators/photon_trace.cl and photon_gather.cl: the pass's ph
   box under a point light (the camera ray and the BVH at the time);
 * several passes converge to the average of photon stills over the shutter, far nearer it than the sharp frame;
 * a box sliding and turning (moving triangles: the BVH and the normals at the time): one pass is its still;
+* keyed point, spot and directional lights (position, intensity, cone, direction, irradiance keyed over the
+  shutter): one pass's photons leave each in its state at the pass's time, the still at that time;
 * a static scene with the shutter open keeps the closed shutter's bits; tiled == untiled;
 * through the farm (photon tasks at the pass's time, gather tiles at it) the image is the in-process render's.
 """
@@ -22,6 +24,7 @@ from tests.motion_stills import FRAME, block_error
 from tests.test_motion_bdpt import panning
 from tests.test_motion_blur_mesh import box_moving
 from tests.test_motion_emitters import DISK, over_a_floor
+from tests.test_motion_light_keys import keyed_lights, ramp
 from worker.photon_time import pass_time
 from worker.render import render_frame
 
@@ -94,6 +97,40 @@ def test_one_pass_of_a_moving_box_is_the_still_at_its_time():
     u = pass_time(frame_seed(d), 0, 1)
     blur, still, sharp = render_at(d), still_at(d, u), still_at(d, 0.5)
     assert np.abs(sharp - still).mean() > 20 * np.abs(blur - still).mean(), (np.abs(sharp - still).mean(), np.abs(blur - still).mean())
+    np.testing.assert_allclose(blur, still, rtol=1e-4, atol=1e-5)
+
+
+def keyed_light(kind: str) -> dict:
+    """One keyed light over the box on a floor (tests/test_motion_light_keys.py keyed_lights; one light, so the
+    light choice's pmf is 1 at every time): "point" sliding 0.8 along x and brightening 0.3 → 1.5, "spot" and
+    "directional" as there (a spot's cone widening and fading, a sun swinging 60° and brightening),
+    "sun-irradiance" that sun with its irradiance keyed alone."""
+    d = keyed_lights("directional" if kind == "sun-irradiance" else kind, 2)
+    if kind == "point":
+        d["lights"] = [{"type": "point", "position": [-0.4, 0.2, 0.9], "intensity": 0.3}]
+        d["animation"]["tracks"] = [ramp("lights[0].position", [-0.4, 0.2, 0.9], [0.4, 0.2, 0.9]), ramp("lights[0].intensity", [0.3] * 3, [1.5, 1.2, 0.9])]
+    elif kind == "sun-irradiance":
+        d["animation"]["tracks"] = d["animation"]["tracks"][1:]
+    return photon(d)
+
+
+@pytest.mark.parametrize("kind", ["point", "spot", "directional", "sun-irradiance"])
+def test_one_pass_of_a_keyed_light_is_the_photon_still_at_its_time(kind):
+    """The pass's photons leave the keyed light in its state at the pass's time (kernels/lights/light_emit.cl),
+    not the frame's: the render (photon-mapped direct light, so all of it comes from the emitted photons) is the
+    still at that time. The swinging sun is not to the bits: its direction at the time goes along the chord
+    between the shutter's 9 steps' unit directions, the still's is the normalised interpolation of the keys, and
+    a few pixels at the box's shadow edge differ (measured: mean 5.6e-5 against the frame's state's 0.018, max
+    0.007); its irradiance keyed alone is to the bits. (Before the fix the sun's photons left it in the frame's
+    state: the error was the frame's state's, 0.018.)"""
+    d = keyed_light(kind)
+    u = pass_time(frame_seed(d), 0, 1)
+    blur, still, sharp = render_at(d), still_at(d, u), still_at(d, 0.5)
+    err, err_sharp = np.abs(blur - still).mean(), np.abs(sharp - still).mean()
+    if kind == "directional":
+        assert err < 0.01 * err_sharp, (err, err_sharp)
+        return
+    assert err_sharp > 20 * err, (err_sharp, err)
     np.testing.assert_allclose(blur, still, rtol=1e-4, atol=1e-5)
 
 
