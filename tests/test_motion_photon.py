@@ -9,10 +9,13 @@ shutter; kernels/integrators/photon_trace.cl and photon_gather.cl: the pass's ph
 * keyed point, spot and directional lights (position, intensity, cone, direction, irradiance keyed over the
   shutter): one pass's photons leave each in its state at the pass's time, the still at that time;
 * a static scene with the shutter open keeps the closed shutter's bits; tiled == untiled;
-* through the farm (photon tasks at the pass's time, gather tiles at it) the image is the in-process render's.
+* through the farm (photon tasks at the pass's time, gather tiles at it) the image is the in-process render's;
+* a 1-pass render under an open shutter logs that it is a still at one time.
 """
 
 from __future__ import annotations
+
+import logging
 
 import numpy as np
 import pytest
@@ -108,7 +111,8 @@ def keyed_light(kind: str) -> dict:
     d = keyed_lights("directional" if kind == "sun-irradiance" else kind, 2)
     if kind == "point":
         d["lights"] = [{"type": "point", "position": [-0.4, 0.2, 0.9], "intensity": 0.3}]
-        d["animation"]["tracks"] = [ramp("lights[0].position", [-0.4, 0.2, 0.9], [0.4, 0.2, 0.9]), ramp("lights[0].intensity", [0.3] * 3, [1.5, 1.2, 0.9])]
+        slide = ramp("lights[0].position", [-0.4, 0.2, 0.9], [0.4, 0.2, 0.9])
+        d["animation"]["tracks"] = [slide, ramp("lights[0].intensity", [0.3] * 3, [1.5, 1.2, 0.9])]
     elif kind == "sun-irradiance":
         d["animation"]["tracks"] = d["animation"]["tracks"][1:]
     return photon(d)
@@ -166,3 +170,18 @@ def test_a_moving_lamp_under_photon_through_the_farm_is_the_in_process_render(sh
     assert job["state"] == "done", job
     shared_farm.client.fetch_image(res["id"], tmp_path / "farm.exr")
     assert_same_image(tmp_path / "farm.exr", render_frame(scene_at(validate_scene(d), FRAME))[0])
+
+
+def test_a_one_pass_render_under_an_open_shutter_logs_that_it_is_a_still(caplog):
+    """One pass is one time: the worker says so (a warning, not a refusal); two passes, or a closed shutter, say
+    nothing."""
+
+    def notes(d: dict) -> list[str]:
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="clfarm.worker"):
+            render_at(d)
+        return [r.getMessage() for r in caplog.records if "a still at one time" in r.getMessage()]
+
+    assert len(notes(photon(over_a_floor(DISK, 1), photons=2000))) >= 1  # (one per renderer: render_frame has 2)
+    assert notes(photon(over_a_floor(DISK, 1), passes=2, photons=2000)) == []
+    assert notes(photon(over_a_floor(DISK, 1, shutter=(0.0, 0.0)), photons=2000)) == []

@@ -25,3 +25,16 @@ def pass_time(seed: int, pass_index: int, passes: int) -> float:
     """Pass ``pass_index``'s time over the shutter (0..1) of ``passes`` passes under ``seed``."""
     jitter = (splitmix64((seed << 32) ^ pass_index) >> 40) / float(1 << 24)
     return (pass_index % passes + jitter) / passes
+
+
+def one_time_note(shutter_open: bool, passes: int) -> str | None:
+    """Why a photon render under an open shutter will not look blurred, or None: with one pass it is the still
+    at that pass's one time (correct in expectation over seeds, not a blur); the blur is the mean of many
+    passes (docs/animation.md, Photon mapping under an open shutter). Logged by each renderer of the scene, not
+    refused: a 1-pass preview of a blurred shot is a fair thing to ask for."""
+    if not shutter_open or passes != 1:
+        return None
+    return (
+        "integrator.passes is 1 under an open camera.shutter: photon mapping gives each pass one time over the "
+        "shutter, so this image is a still at one time, not a motion blur; a blurred photon image wants many passes"
+    )

@@ -8,21 +8,25 @@ gathers from the photon grid of the current pass (`use_pass`), one per pass.
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 import kernels
 from service.scene import Scene
 from service.scene.integrator import PhotonIntegrator
 from service.scene.tiles import Tile
+from service.scene.timeline import shutter_open
 
 from ..device import Device
 from ..film import SampleBuffers
 from ..photon_map import PHOTON_DTYPE, PhotonGrid, build_grid, radius_for_pass
-from ..photon_time import pass_time
+from ..photon_time import one_time_note, pass_time
 from .kernel_binding import camera_args, scene_build_options, tile_args
 
 BUILD_OPTIONS = ("-cl-mad-enable",)
 MAX_NEAREST = 64  # PHOTON_MAX_NEAREST in photon_gather.cl
+log = logging.getLogger("clfarm.worker")
 
 
 def scene_sphere(bounds: np.ndarray) -> np.ndarray:
@@ -53,6 +57,9 @@ class PhotonTracer:
         self.device = device
         self.scene = scene
         self.integ = photon_settings(scene)
+        note = one_time_note(shutter_open(scene), self.integ.passes)
+        if note:
+            log.warning("%s", note)  # once per renderer of the scene (render_frame has one per core)
         program = device.program(
             kernels.source("integrators/photon_trace.cl"), BUILD_OPTIONS + scene_build_options(geometry_args, scene_args)
         )
@@ -129,6 +136,9 @@ class PhotonGatherer:
         self.device = device
         self.scene = scene
         self.integ = photon_settings(scene)
+        note = one_time_note(shutter_open(scene), self.integ.passes)
+        if note:
+            log.warning("%s", note)  # once per renderer of the scene (render_frame has one per core)
         program = device.program(
             kernels.source("integrators/photon_gather.cl"), BUILD_OPTIONS + scene_build_options(geometry_args, scene_args)
         )
