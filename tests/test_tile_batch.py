@@ -83,17 +83,15 @@ def test_each_tile_of_a_batch_is_answered_on_its_own(api_farm, tmp_path):  # noq
 
 
 def test_kill_9_of_a_worker_holding_a_batch_loses_and_doubles_nothing(tmp_path):
-    # 16 tiles of 8x8 of ~0.15 s each; the victim batches all it renders (it would upload only
-    # when the queue ran dry), the other worker batches by 4 and takes over the victim's
+    # 16 tiles of 8x8 of ~0.15 s each; the victim batches all it renders (it uploads only when the queue runs
+    # dry) and works alone until it is killed holding at least 4: with a second worker from the start, a loaded
+    # machine could let that one claim the rest first, and the victim's dry queue then sent its batch.
+    # The other worker, started after the kill, batches by 4 and takes over the victim's.
     raw = tiny_scene(width=32, height=32, tile=8, spp=slow_spp(0.15, tile=8), seed=3, name="batchkill")
     reference = render_in_process(raw)
     with start_farm(tmp_path / "farm", workers=0, lease=1.0) as farm:
         victim = farm.add_worker(CLFARM_WORKER_ID="victim", CLFARM_UPLOAD_BATCH_TILES="64", CLFARM_UPLOAD_BATCH_SECONDS="60")
-        # The other worker claims one tile at a time: where the tiles come out faster than calibrated it
-        # would otherwise claim most of the job at once (claim_batch_seconds) and leave the victim none to hold.
-        # The victim may claim several: those it has not started are lost to the kill too, and retaken.
-        farm.add_worker(CLFARM_UPLOAD_BATCH_TILES="4", CLFARM_CLAIM_BATCH_SECONDS="0")
-        farm.wait_workers(2)
+        farm.wait_workers(1)
         jid = farm.client.submit(raw, no_cache=True)["id"]
         deadline = time.monotonic() + 60
         while True:  # the victim holds rendered tiles, none uploaded
@@ -105,6 +103,8 @@ def test_kill_9_of_a_worker_holding_a_batch_loses_and_doubles_nothing(tmp_path):
             time.sleep(0.02)
         os.kill(victim.pid, signal.SIGKILL)
         victim.wait()
+        # The other worker claims one tile at a time (as it would not once calibrated: claim_batch_seconds).
+        farm.add_worker(CLFARM_UPLOAD_BATCH_TILES="4", CLFARM_CLAIM_BATCH_SECONDS="0")
         assert not [t for t in farm.client.job(jid)["tiles"] if t["state"] == "done" and t["worker"] == "victim"]
         job = farm.wait_job(jid, timeout=90)
         assert job["state"] == "done", job
