@@ -7,23 +7,13 @@ from __future__ import annotations
 
 import pytest
 from farm_fixtures import redis_server  # noqa: F401
+from test_queue_enqueue import queue, stream_tiles  # noqa: F401  (the fixture: chunks of 500)
 
 from service.protocol.queue import Queue, connect
 
 FIELDS = {"name": "t", "scene_sha256": "x", "width": 32, "height": 32, "spp": 1, "tile_size": 16}
 BAND = "clfarm:tasks:050"
 TILES = 6000
-
-
-@pytest.fixture
-def queue(redis_server):
-    q = Queue(connect(redis_server.url), lease_seconds=30, enqueue_chunk=500)
-    yield q
-    q.r.close()
-
-
-def stream_tiles(q: Queue) -> list[int]:
-    return [int(fields["tile"]) for _, fields in q.r.xrange(BAND)] if q.r.exists(BAND) else []
 
 
 def big_job_part_enqueued(q: Queue) -> None:

@@ -269,12 +269,9 @@ class SceneRenderer:
         other.compiled = cs
         return other._with_new_integrator(t0)
 
-    def _with_new_integrator(self, t0: float) -> SceneRenderer:
-        """This copy (`with_camera`, `with_scene_buffers`) with its integrator made over its own scene, compiled
-        scene and buffers (no BVH of its own: built/refit False), ``prepare_seconds`` counted from ``t0``."""
-        self.bvh_built = self.bvh_refit = False
-        self.bvh_seconds = 0.0
-        self.integrator = make_integrator(
+    def _integrator(self):
+        """The integrator over this renderer's scene, compiled scene, geometry and scene buffers."""
+        return make_integrator(
             self.device,
             self.scene,
             self.compiled,
@@ -283,6 +280,13 @@ class SceneRenderer:
             self.assets,
             bounds=self.geometry.bounds,
         )
+
+    def _with_new_integrator(self, t0: float) -> SceneRenderer:
+        """This copy (`with_camera`, `with_scene_buffers`) with its integrator made over its own scene, compiled
+        scene and buffers (no BVH of its own: built/refit False), ``prepare_seconds`` counted from ``t0``."""
+        self.bvh_built = self.bvh_refit = False
+        self.bvh_seconds = 0.0
+        self.integrator = self._integrator()
         self.device.queue.finish()
         self.prepare_seconds = time.perf_counter() - t0
         return self
@@ -291,15 +295,7 @@ class SceneRenderer:
         """What a renderer of tiles owns on its queue: the film, sample buffers and integrator."""
         self.film = TileFilm(self.device, self.scene.film, self.max_tile)
         self.samples = SampleBuffers(self.device, self.max_tile * self.max_tile * self.samples_per_pass)
-        self.integrator = make_integrator(
-            self.device,
-            self.scene,
-            self.compiled,
-            self.device_geometry.kernel_args,
-            self.scene_buffers.kernel_args,
-            self.assets,
-            bounds=self.geometry.bounds,
-        )
+        self.integrator = self._integrator()
 
     def device_bytes(self) -> int:
         """Bytes of the resident scene's device buffers (geometry and scene data)."""
