@@ -274,6 +274,9 @@ class Worker:
                     break
                 if not tasks:
                     self.flush_uploads()  # nothing more to batch them with for now
+                    # idle: whatever the priority checks backed off from (`_after_priority_release`) is over; a check
+                    # spaced out by an earlier job's untakeable or raced-for work must not delay the next job's
+                    self._priority_spacing = PRIORITY_CHECK_SECONDS
                     if doorbell is not None:
                         self._redis(functools.partial(self.queue.wait_for_work, doorbell, idle_wait))
                     continue
