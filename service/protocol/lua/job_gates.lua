@@ -73,12 +73,7 @@ local function control_chunk(jid, chunk)
     local m, e = control_task(jid, 'tile', tk, n, nsk, suspended)
     moved, enq = moved + m, enq + e
   end
-  if to >= total then
-    redis.call('HDEL', jk, 'control')
-    redis.call('ZREM', P .. ':controlling', jid)
-  else
-    redis.call('HSET', jk, 'control', to)
-  end
+  cursor_to(jid, 'control', 'controlling', to, total)
   if enq + moved > 0 then ring() end
   return moved, enq, total - to
 end

@@ -63,6 +63,17 @@ local function ring()
   redis.call('XADD', P .. ':doorbell', 'MAXLEN', '~', '100', '*', 'r', '1')
 end
 
+-- A chunked pass's cursor (the job's field, its job in P:<set> while the pass lasts) moved on to task `to` of
+-- `total`: at the end the field and the listing go.
+local function cursor_to(jid, field, set, to, total)
+  if to >= total then
+    redis.call('HDEL', jkey(jid), field)
+    redis.call('ZREM', P .. ':' .. set, jid)
+  else
+    redis.call('HSET', jkey(jid), field, to)
+  end
+end
+
 -- A job's tiles are enqueued in chunks (lua/enqueue.lua, service/protocol/enqueueing.py): the job's field
 -- 'enqueued' is the next tile index not yet looked at, and P:enqueuing lists the jobs that have one. A tile
 -- from there on is counted queued but has no state yet ('s:' absent) or, after a retry, is cancelled or
@@ -89,12 +100,7 @@ local function enqueue_chunk(jid, chunk)
       count = count + 1
     end
   end
-  if to >= total then
-    redis.call('HDEL', jk, 'enqueued')
-    redis.call('ZREM', P .. ':enqueuing', jid)
-  else
-    redis.call('HSET', jk, 'enqueued', to)
-  end
+  cursor_to(jid, 'enqueued', 'enqueuing', to, total)
   if count > 0 then ring() end
   return count, total - to
 end
@@ -161,12 +167,7 @@ local function abandon_chunk(jid, chunk)
   local total = total_of(jid, 'tile')
   local to = math.min(total, from + chunk)
   for n = from, to - 1 do abandon_task(jid, 'tile', tk, n) end
-  if to >= total then
-    redis.call('HDEL', jk, 'cleanup')
-    redis.call('ZREM', P .. ':cleaning', jid)
-  else
-    redis.call('HSET', jk, 'cleanup', to)
-  end
+  cursor_to(jid, 'cleanup', 'cleaning', to, total)
   return total - to
 end
 
