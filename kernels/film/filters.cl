@@ -7,7 +7,8 @@
 //               p1 = exp(-r^2/(2 s^2)) (both precomputed by the host: worker/film.py filter_params)
 //   3 mitchell  f1 = M_{B,C}(2x/r), the Mitchell-Netravali cubic on [-2,2] p0 = B, p1 = C
 // One text, two types: filter1 takes a float or a float8 (eight positions at once,
-// film/splat.cl's per-sample weight rows); the scalar one is the one tested.
+// film/splat.cl's per-sample weight rows); the scalar one is the one tested, the float8
+// one differs only in its exp (filter_exp8, inline: within float rounding of the scalar).
 #ifndef FILM_FILTERS_CL
 #define FILM_FILTERS_CL
 
@@ -39,7 +40,30 @@
 
 inline float filter_abs1(float x) { return __builtin_fabsf(x); }
 inline float8 filter_abs8(float8 x) { return as_float8(as_int8(x) & (int8)(0x7FFFFFFF)); }
+
+// exp of eight arguments x <= 0, inline (splat_table's weight rows). PoCL's native_exp is a
+// call into its builtin library, which also makes the caller save its registers around it.
+// Cephes' expf: x = n ln2 + r with ln2 in two parts, a degree-7 polynomial in r and 2^n
+// put into the exponent bits; within about 1 ulp of exp, as native_exp is. n is rounded
+// by the 1.5 * 2^23 shift (the programs are built without fast math, so it is not folded
+// away; rint would be another library call). Below -87.3 (under FLT_MIN) it returns 0.
+inline float8 filter_exp8(float8 x) {
+    const float8 xc = x < -87.0f ? (float8)(-87.0f) : x;
+    const float8 n = (xc * 1.44269504088896341f + 12582912.0f) - 12582912.0f;
+    float8 r = xc - n * 0.693359375f;
+    r = r - n * -2.12194440e-4f;
+    float8 p = (float8)(1.9875691500e-4f);
+    p = p * r + 1.3981999507e-3f;
+    p = p * r + 8.3334519073e-3f;
+    p = p * r + 4.1665795894e-2f;
+    p = p * r + 1.6666665459e-1f;
+    p = p * r + 5.0000001201e-1f;
+    p = p * (r * r) + r + 1.0f;
+    const float8 e = p * as_float8((convert_int8(n) + 127) << 23);
+    return x < -87.3f ? (float8)(0.0f) : e;
+}
+
 FILTER_DEFS(float, int, filter_abs1, native_exp)
-FILTER_DEFS(float8, int8, filter_abs8, native_exp)
+FILTER_DEFS(float8, int8, filter_abs8, filter_exp8)
 
 #endif

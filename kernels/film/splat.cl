@@ -118,6 +118,14 @@ __kernel void splat_gather(
 // table: per tile pixel, (2m+1) rows x SPLAT_CHANNELS float8 (entry k of row j:
 // the pixel (qx + k - m, qy + j - m)); accumulated across passes, written (not
 // added to) by the first pass of a tile (accumulate = 0), as are the AOV sums.
+//
+// The samples go in blocks of SPLAT_BLOCK: first each sample's column weights (one
+// float8), row weights and radiance into private arrays, then row by row the block's
+// products into that row's SPLAT_CHANNELS float8 sums. One row's sums (5 registers)
+// stay in registers over the block; all rows' sums at once (25-30 float8) would not fit
+// the 16 AVX registers and were spilled and reloaded for every sample. Every table entry
+// still sums its samples in sample order, with the same products: the same floats.
+#define SPLAT_BLOCK 8
 __kernel void splat_table(
     int tile_x0, int tile_y0, int tile_w, int tile_h, int n_samples, int margin, int accumulate,
     int filter_type, float filter_r, float filter_p0, float filter_p1,
@@ -137,40 +145,39 @@ __kernel void splat_table(
     const float8 k = (float8)(0.0f, 1.0f, 2.0f, 3.0f, 4.0f, 5.0f, 6.0f, 7.0f);
     const float8 centres = k - (float)margin + 0.5f;
     const int8 in_span = (int8)(0, 1, 2, 3, 4, 5, 6, 7) < (int8)(SPLAT_SPAN);
-    // Rows 2p and 2p+1 of the table share one float16 per channel: named sums, not an
-    // array, so that they stay in registers.
-#define SPLAT_PAIR_DECL(p) float16 sr##p = 0.0f, sg##p = 0.0f, sb##p = 0.0f, sc##p = 0.0f, sw##p = 0.0f;
-    SPLAT_PAIR_DECL(0) SPLAT_PAIR_DECL(1) SPLAT_PAIR_DECL(2) SPLAT_PAIR_DECL(3)
-    float4 a0 = (float4)(0.0f), a1 = (float4)(0.0f);
-    for (int s = 0; s < n_samples; ++s) {
-        const int i = s * tile_pixels + q;
-        const float2 f = film[i];
-        const float4 L = radiance[i];
-        float8 wx = filter1(SPLAT_FILTER, filter_r, filter_p0, filter_p1, (float8)(f.x - qx) - centres);
-        wx = in_span ? wx : (float8)(0.0f);
-        const float16 wxx = (float16)(wx, wx);
-        union { float8 v; float a[8]; } wy;
-        wy.v = filter1(SPLAT_FILTER, filter_r, filter_p0, filter_p1, (float8)(f.y - qy) - centres);
-        wy.v = in_span ? wy.v : (float8)(0.0f);
-#define SPLAT_PAIR_ADD(p)                                                              \
-        if (2 * (p) < SPLAT_SPAN) {                                                    \
-            const float16 w = wxx * (float16)((float8)(wy.a[2 * (p)]), (float8)(wy.a[2 * (p) + 1])); \
-            sr##p += w * L.x; sg##p += w * L.y; sb##p += w * L.z; sc##p += w * L.w; sw##p += w; \
-        }
-        SPLAT_PAIR_ADD(0) SPLAT_PAIR_ADD(1) SPLAT_PAIR_ADD(2) SPLAT_PAIR_ADD(3)
-        a0 += aov0[i];
-        a1 += aov1[i];
-    }
-    float8 acc[8 * SPLAT_CHANNELS];
-#define SPLAT_PAIR_OUT(p)                                                              \
-    acc[(2 * (p)) * SPLAT_CHANNELS + 0] = sr##p.lo; acc[(2 * (p) + 1) * SPLAT_CHANNELS + 0] = sr##p.hi; \
-    acc[(2 * (p)) * SPLAT_CHANNELS + 1] = sg##p.lo; acc[(2 * (p) + 1) * SPLAT_CHANNELS + 1] = sg##p.hi; \
-    acc[(2 * (p)) * SPLAT_CHANNELS + 2] = sb##p.lo; acc[(2 * (p) + 1) * SPLAT_CHANNELS + 2] = sb##p.hi; \
-    acc[(2 * (p)) * SPLAT_CHANNELS + 3] = sc##p.lo; acc[(2 * (p) + 1) * SPLAT_CHANNELS + 3] = sc##p.hi; \
-    acc[(2 * (p)) * SPLAT_CHANNELS + 4] = sw##p.lo; acc[(2 * (p) + 1) * SPLAT_CHANNELS + 4] = sw##p.hi;
-    SPLAT_PAIR_OUT(0) SPLAT_PAIR_OUT(1) SPLAT_PAIR_OUT(2) SPLAT_PAIR_OUT(3)
     const int span = SPLAT_SPAN;
     __global float8* t = table + (size_t)q * span * SPLAT_CHANNELS;
+    float8 acc[SPLAT_SPAN * SPLAT_CHANNELS];
+    for (int j = 0; j < span * SPLAT_CHANNELS; ++j) acc[j] = (float8)(0.0f);
+    float4 a0 = (float4)(0.0f), a1 = (float4)(0.0f);
+    float8 wxs[SPLAT_BLOCK];
+    float wys[SPLAT_BLOCK][8];
+    float4 ls[SPLAT_BLOCK];
+    for (int s0 = 0; s0 < n_samples; s0 += SPLAT_BLOCK) {
+        const int nb = min(SPLAT_BLOCK, n_samples - s0);
+        for (int b = 0; b < nb; ++b) {
+            const int i = (s0 + b) * tile_pixels + q;
+            const float2 f = film[i];
+            ls[b] = radiance[i];
+            const float8 wx = filter1(SPLAT_FILTER, filter_r, filter_p0, filter_p1, (float8)(f.x - qx) - centres);
+            wxs[b] = in_span ? wx : (float8)(0.0f);
+            const float8 wy = filter1(SPLAT_FILTER, filter_r, filter_p0, filter_p1, (float8)(f.y - qy) - centres);
+            vstore8(in_span ? wy : (float8)(0.0f), 0, wys[b]);
+            a0 += aov0[i];
+            a1 += aov1[i];
+        }
+        for (int j = 0; j < SPLAT_SPAN; ++j) {
+            float8 sr = acc[j * SPLAT_CHANNELS + 0], sg = acc[j * SPLAT_CHANNELS + 1], sb = acc[j * SPLAT_CHANNELS + 2];
+            float8 sc = acc[j * SPLAT_CHANNELS + 3], sw = acc[j * SPLAT_CHANNELS + 4];
+            for (int b = 0; b < nb; ++b) {
+                const float8 w = wxs[b] * (float8)(wys[b][j]);
+                const float4 L = ls[b];
+                sr += w * L.x; sg += w * L.y; sb += w * L.z; sc += w * L.w; sw += w;
+            }
+            acc[j * SPLAT_CHANNELS + 0] = sr; acc[j * SPLAT_CHANNELS + 1] = sg; acc[j * SPLAT_CHANNELS + 2] = sb;
+            acc[j * SPLAT_CHANNELS + 3] = sc; acc[j * SPLAT_CHANNELS + 4] = sw;
+        }
+    }
     a1.w = (float)n_samples;
     if (accumulate) {
         for (int j = 0; j < span * SPLAT_CHANNELS; ++j) t[j] += acc[j];
