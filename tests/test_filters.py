@@ -26,26 +26,35 @@ __kernel void eval_filter(int type, float r, float p0, float p1, int n, __global
     int i = get_global_id(0);
     if (i < n) out[i] = filter1(type, r, p0, p1, x[i]);
 }
+// The eight-wide filter1 of film/splat.cl's weight rows (its own exp, filter_exp8), n a multiple of 8.
+__kernel void eval_filter8(int type, float r, float p0, float p1, int n, __global const float* x, __global float* out) {
+    int i = get_global_id(0);
+    if (8 * i < n) vstore8(filter1(type, r, p0, p1, vload8(i, x)), i, out);
+}
+__kernel void eval_exp8(int n, __global const float* x, __global float* out) {
+    int i = get_global_id(0);
+    if (8 * i < n) vstore8(filter_exp8(vload8(i, x)), i, out);
+}
 """
 
 # A copy of ../shared/reference/cornell-box.json (Mitsuba 3's description of its Cornell box).
 REFERENCE = Path(__file__).with_name("data") / "cornell-box-reference.json"
 
 
-@pytest.fixture(scope="module")
-def eval_filter(device):
+def _filter_runner(device, name: str, width: int):
     import pyopencl as cl
     import pyopencl.array as cla
 
-    kernel = cl.Kernel(device.program(kernels.source_from_text(KERNEL)), "eval_filter")
+    kernel = cl.Kernel(device.program(kernels.source_from_text(KERNEL)), name)
 
     def run(f, x):
         code, r, p0, p1 = filter_params(f)
+        assert len(x) % width == 0
         xs = cla.to_device(device.queue, np.ascontiguousarray(x, np.float32))
         out = cla.empty_like(xs)
         kernel(
             device.queue,
-            (device.global_size(len(x)),),
+            (device.global_size(len(x) // width),),
             (device.local_size,),
             np.int32(code),
             np.float32(r),
@@ -58,6 +67,16 @@ def eval_filter(device):
         return out.get().astype(np.float64)
 
     return run
+
+
+@pytest.fixture(scope="module")
+def eval_filter(device):
+    return _filter_runner(device, "eval_filter", 1)
+
+
+@pytest.fixture(scope="module")
+def eval_filter8(device):
+    return _filter_runner(device, "eval_filter8", 8)
 
 
 def gaussian_integral_1d(sigma, r):
@@ -104,3 +123,33 @@ def test_gaussian_matches_mitsuba_reference(eval_filter):
 def test_mitchell_has_negative_lobes(eval_filter):
     w = eval_filter(MitchellFilter(radius=2.0), np.linspace(-2, 2, 4001))
     assert w.min() < 0.0 and w.max() == pytest.approx(8.0 / 9.0, rel=1e-4)  # M(0) = (6 - 2B)/6
+
+
+WIDE_CASES = [*(c[0] for c in CASES), GaussianFilter(sigma=0.1, radius=2.0), GaussianFilter(sigma=0.05, radius=3.0)]
+
+
+@pytest.mark.parametrize("f", WIDE_CASES, ids=[f"{f.type}-r{f.radius}-{i}" for i, f in enumerate(WIDE_CASES)])
+def test_eight_wide_filter_is_the_scalar_one_within_rounding(eval_filter, eval_filter8, f):
+    # splat_table's weight rows (the float8 filter1, its inline exp) against the scalar filter1
+    # of the gather path and of the tests above: the same weights up to float rounding.
+    x = np.linspace(-f.radius - 1.0, f.radius + 1.0, 8 * 4001, dtype=np.float32)
+    one, eight = eval_filter(f, x), eval_filter8(f, x)
+    assert np.abs(eight - one).max() <= 4e-7 * max(1.0, np.abs(one).max())
+    assert np.all(eight[(x < -f.radius) | (x >= f.radius)] == 0.0)
+
+
+def test_inline_exp_is_within_two_ulp_and_zero_below_float_min(device):
+    import pyopencl as cl
+    import pyopencl.array as cla
+
+    kernel = cl.Kernel(device.program(kernels.source_from_text(KERNEL)), "eval_exp8")
+    x = np.concatenate([np.linspace(-87.0, 0.0, 8 * 50000), np.linspace(-200.0, -87.31, 8 * 100)]).astype(np.float32)
+    xs = cla.to_device(device.queue, x)
+    out = cla.empty_like(xs)
+    kernel(device.queue, (device.global_size(len(x) // 8),), (device.local_size,), np.int32(len(x)), xs.data, out.data)
+    got = out.get().astype(np.float64)
+    ref = np.exp(x.astype(np.float64))
+    inside = x >= -87.0
+    ulp = np.spacing(ref[inside].astype(np.float32)).astype(np.float64)
+    assert (np.abs(got[inside] - ref[inside]) / ulp).max() <= 2.0
+    assert np.all(got[x < -87.3] == 0.0)
