@@ -161,6 +161,80 @@ inline void shadow_trace(ShadowQueue* q, const SceneGeometry* geo, int packet_mo
     q->n -= m;
 }
 
+// Camera rays wait in a queue too: the next samples' primary rays, samplers and times
+// are made LANES at a time (one vector of camera_path_start per LANES samples), and a
+// lane whose path ends takes the next entry. Refilling one or two lanes at a bounce
+// (the usual case) made a whole vector of camera rays for them. Entry k of the two
+// halves is sample qbase + k; half 0 holds the samples from qbase, half 1 the LANES after.
+// A sample's entry is what it computed before (camera_path_start of its own item): the
+// same rays and random numbers, whichever lane takes it.
+enum { CQ_OX, CQ_OY, CQ_OZ, CQ_DX, CQ_DY, CQ_DZ, CQ_TIME, CQ_PIXEL, CQ_KEY, CQ_SKEY, CQ_INDEX, CQ_RINDEX, CQ_FIELDS };
+typedef struct {
+    lf f[CQ_FIELDS][2];   // lu fields stored by their bits
+    int qbase;
+} CameraQueue;
+
+// Half `h` of the queue: samples first .. first + LANES - 1 (those below `end`: the
+// work-item's), and their film positions and zeroed radiance in the outputs.
+inline void camera_queue_fill(CameraQueue* cq, int h, int first, int end, const Camera* cam, const CameraMotion* cam_motion,
+                              int cam_moving, int tile_x0, int tile_y0, int tile_w, int tile_h, int sample0, int film_w,
+                              uint seed, uint sampler_kind, __global float2* restrict out_film,
+                              __global float4* restrict out_radiance) {
+    const li items = LI(first) + LANE_IDS;
+    Sampler s2;
+    lv3 org, dir;
+    const lv2 film = camera_path_start(cam, items < end ? items : LI(first), tile_x0, tile_y0, tile_w, tile_h, sample0,
+                                       film_w, seed, sampler_kind, 1, &s2, &org, &dir);
+    // motion blur: the time comes from the sample's own counter (an independent number of its key,
+    // dimension PATH_TIME_DIM), so sample i of a pixel has it whatever the tile or pass
+    const lf time = uint_to_unit_float(sampler_hash(&s2, LU(PATH_TIME_DIM), 13u));
+    if (cam_moving) dir = camera_primary_at(cam, cam_motion, film, time, &s2, &org);  // the camera at that time
+    cq->f[CQ_OX][h] = org.x; cq->f[CQ_OY][h] = org.y; cq->f[CQ_OZ][h] = org.z;
+    cq->f[CQ_DX][h] = dir.x; cq->f[CQ_DY][h] = dir.y; cq->f[CQ_DZ][h] = dir.z;
+    cq->f[CQ_TIME][h] = time;
+    cq->f[CQ_PIXEL][h] = lu_as_lf(s2.pixel); cq->f[CQ_KEY][h] = lu_as_lf(s2.key);
+    cq->f[CQ_SKEY][h] = lu_as_lf(s2.skey); cq->f[CQ_INDEX][h] = lu_as_lf(s2.index);
+    cq->f[CQ_RINDEX][h] = lu_as_lf(s2.rindex);
+    lf_lanes fx, fy;
+    fx.v = film.x; fy.v = film.y;
+    const int n = end - first < LANES ? end - first : LANES;   // (min() would be a library call)
+    for (int l = 0; l < n; ++l) {
+        out_film[first + l] = (float2)(fx.a[l], fy.a[l]);
+        out_radiance[first + l] = (float4)(0.0f);   // shadow rays of the sample add to it
+    }
+}
+#define CAMERA_QUEUE_FILL(cq, h, first)                                                                       \
+    camera_queue_fill(&(cq), (h), (first), end, &cam, &cam_motion, cam_moving, tile_x0, tile_y0, tile_w, tile_h, \
+                      sample0, film_w, seed, sampler_kind, out_film, out_radiance)
+
+// Per-lane ranks (0 .. LANES - 1) of a refill's taking lanes: a nibble per lane in one
+// uint on 8 lanes, lane stores and one vector load otherwise.
+#if LANES == 8
+#define LANE_RANKS_DECL uint ranks_ = 0u
+#define LANE_RANK_SET(l, r) (ranks_ |= (uint)(r) << (4 * (l)))
+#define LANE_RANKS() (as_int8((uint8)(ranks_) >> (uint8)(0u, 4u, 8u, 12u, 16u, 20u, 24u, 28u)) & (int8)(15))
+#else
+#define LANE_RANKS_DECL li_lanes ranks_; ranks_.v = LI(0)
+#define LANE_RANK_SET(l, r) (ranks_.a[l] = (r))
+#define LANE_RANKS() (ranks_.v)
+#endif
+
+// Field f of the entries e (0 .. 2 LANES - 1) per lane.
+inline lf camera_queue_pick(const CameraQueue* cq, int f, li e) {
+#if LANES == 8 && defined(__AVX2__)
+    const int8 k = e & (int8)(7);
+    const float8 a = __builtin_ia32_permvarsf256(cq->f[f][0], k), b = __builtin_ia32_permvarsf256(cq->f[f][1], k);
+    return e < LANES ? a : b;
+#else
+    const float* row = (const float*)cq->f[f];
+    li_lanes ev;
+    lf_lanes r;
+    ev.v = e;
+    for (int l = 0; l < LANES; ++l) r.a[l] = row[ev.a[l] & (2 * LANES - 1)];
+    return r.v;
+#endif
+}
+
 __kernel void path_trace(
     GEOMETRY_PARAMS,
     SCENE_DATA_PARAMS,
@@ -202,59 +276,54 @@ __kernel void path_trace(
     Sampler smp = sampler_start(seed, LU(0u), LU(0u), sampler_kind);
     ShadowQueue sq;
     sq.n = 0;
+    CameraQueue cq;
+    cq.qbase = base;
+    CAMERA_QUEUE_FILL(cq, 0, base);
+    if (base + LANES < end) CAMERA_QUEUE_FILL(cq, 1, base + LANES);
 
     for (;;) {
         // Lanes without a path take their next sample.
         const li idle = !alive;
         if (lany(idle) && next_item < end) {
             // idle lanes take the next samples in lane order
-            li_lanes it;
-            it.v = item;
+            // (ranks: each taking lane's rank among them, built in registers: lane stores
+            // read back as a vector would wait for the stores to retire)
+            const int first_item = next_item;
+            const int pos = next_item - cq.qbase;   // < LANES: the first taker's queue entry
             int take = 0;
+            LANE_RANKS_DECL;
             for (int bits = lane_bits(idle); bits && next_item < end; bits &= bits - 1) {
                 const int l = __builtin_ctz(bits);
-                it.a[l] = next_item++;
+                LANE_RANK_SET(l, next_item - first_item);
+                next_item++;
                 take |= 1 << l;
             }
-            item = it.v;
             const li start = (LANE_BITS & take) != 0;
-            {
-                Sampler s2;
-                lv3 org, dir;
-                const lv2 film = camera_path_start(&cam, start ? item : LI(base), tile_x0, tile_y0, tile_w, tile_h,
-                                                   sample0, film_w, seed, sampler_kind, 1, &s2, &org, &dir);
-                smp.pixel = start ? s2.pixel : smp.pixel;
-                smp.key = start ? s2.key : smp.key;
-                smp.skey = start ? s2.skey : smp.skey;
-                smp.index = start ? s2.index : smp.index;
-                smp.rindex = start ? s2.rindex : smp.rindex;
-                o = v3_sel(start, org, o);
-                d = v3_sel(start, dir, d);
-                // motion blur: the time comes from the sample's own counter (an independent number of its
-                // key, dimension PATH_TIME_DIM), so sample i of a pixel has it whatever the tile or pass
-                time = start ? uint_to_unit_float(sampler_hash(&s2, LU(PATH_TIME_DIM), 13u)) : time;
-                if (cam_moving) {  // the camera at the sample's time (a uniform branch: a still camera keeps its rays)
-                    dir = camera_primary_at(&cam, &cam_motion, film, time, &s2, &org);
-                    o = v3_sel(start, org, o);
-                    d = v3_sel(start, dir, d);
-                }
-                prev_p = v3_sel(start, org, prev_p);
-                L = v3_sel(start, v3_splat(LF(0.0f)), L);
-                beta = v3_sel(start, v3_splat(LF(1.0f)), beta);
-                coverage = start ? LF(0.0f) : coverage;
-                prev_pdf = start ? LF(0.0f) : prev_pdf;
-                prev_delta = start | prev_delta;
-                eta_scale = start ? LF(1.0f) : eta_scale;
-                cone = start ? LF(0.0f) : cone;
-                depth = start ? LI(0) : depth;
-                alive |= start;
-                lf_lanes fx, fy;
-                fx.v = film.x; fy.v = film.y;
-                for (int bits = take; bits; bits &= bits - 1) {
-                    const int l = __builtin_ctz(bits);
-                    out_film[it.a[l]] = (float2)(fx.a[l], fy.a[l]);
-                    out_radiance[it.a[l]] = (float4)(0.0f);   // shadow rays of the sample add to it
-                }
+            const li rank = LANE_RANKS();
+            item = start ? LI(first_item) + rank : item;
+            const li e = LI(pos) + rank;
+            o = v3_sel(start, v3(camera_queue_pick(&cq, CQ_OX, e), camera_queue_pick(&cq, CQ_OY, e), camera_queue_pick(&cq, CQ_OZ, e)), o);
+            d = v3_sel(start, v3(camera_queue_pick(&cq, CQ_DX, e), camera_queue_pick(&cq, CQ_DY, e), camera_queue_pick(&cq, CQ_DZ, e)), d);
+            time = start ? camera_queue_pick(&cq, CQ_TIME, e) : time;
+            smp.pixel = start ? lf_as_lu(camera_queue_pick(&cq, CQ_PIXEL, e)) : smp.pixel;
+            smp.key = start ? lf_as_lu(camera_queue_pick(&cq, CQ_KEY, e)) : smp.key;
+            smp.skey = start ? lf_as_lu(camera_queue_pick(&cq, CQ_SKEY, e)) : smp.skey;
+            smp.index = start ? lf_as_lu(camera_queue_pick(&cq, CQ_INDEX, e)) : smp.index;
+            smp.rindex = start ? lf_as_lu(camera_queue_pick(&cq, CQ_RINDEX, e)) : smp.rindex;
+            prev_p = v3_sel(start, o, prev_p);
+            L = v3_sel(start, v3_splat(LF(0.0f)), L);
+            beta = v3_sel(start, v3_splat(LF(1.0f)), beta);
+            coverage = start ? LF(0.0f) : coverage;
+            prev_pdf = start ? LF(0.0f) : prev_pdf;
+            prev_delta = start | prev_delta;
+            eta_scale = start ? LF(1.0f) : eta_scale;
+            cone = start ? LF(0.0f) : cone;
+            depth = start ? LI(0) : depth;
+            alive |= start;
+            if (next_item - cq.qbase >= LANES) {   // half 0 used up: half 1 moves down, the next LANES samples in
+                for (int f = 0; f < CQ_FIELDS; ++f) cq.f[f][0] = cq.f[f][1];
+                cq.qbase += LANES;
+                if (cq.qbase + LANES < end) CAMERA_QUEUE_FILL(cq, 1, cq.qbase + LANES);
             }
         }
         if (!lany(alive)) {
