@@ -166,6 +166,29 @@ def run_ours(q, rays, kind, repeats):
     return best, result
 
 
+COUNT_FIELDS = ("nodes", "entered", "leaves", "packets")
+
+
+def traversal_counts(q, rays, kind) -> np.ndarray:
+    """Per-ray work of the closest-hit or any-hit walk: (n, 4) int32 of nodes tested,
+    children entered, leaves visited and leaf packets tested (kernels/geometry/trace_counts.cl,
+    built with -DBVH_COUNT; the timed queries run the plain build)."""
+    import pyopencl as cl
+
+    import kernels
+
+    dev = q.device
+    opts = ("-DBVH_COUNT",) + q.geometry.build_options()
+    program = dev.program(kernels.source("geometry/trace_counts.cl"), opts)
+    kernel = cl.Kernel(program, "count_closest" if kind == "closest" else "count_occluded")
+    n, ob, db = rays
+    out = cl.Buffer(dev.ctx, cl.mem_flags.WRITE_ONLY, max(n, 1) * 16)
+    kernel(dev.queue, (dev.global_size(n),), (dev.local_size,), *q.dev_geometry.kernel_args, ob, db, np.int32(n), out)
+    res = np.empty((max(n, 1), 4), np.int32)
+    cl.enqueue_copy(dev.queue, res, out)
+    return res[:n]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.rays", description=__doc__.split("\n")[0])
     ap.add_argument("--triangles", type=int, default=1_000_000, help="mesh size (about)")
@@ -189,6 +212,12 @@ def main(argv=None) -> int:
     ap.add_argument("--max-leaf", type=int, default=None, help="primitives per BVH leaf at most")
     ap.add_argument("--options", default="", help="extra OpenCL build options")
     ap.add_argument("--no-embree", action="store_true")
+    ap.add_argument(
+        "--count",
+        action="store_true",
+        help="also count each ray's work (a -DBVH_COUNT build of the walks): nodes tested, children "
+        "entered, leaves and leaf packets per ray, and ns of the timed query's CPU per node visit",
+    )
     args = ap.parse_args(argv)
 
     if args.pocl:
@@ -269,6 +298,8 @@ def main(argv=None) -> int:
         rays = q.upload_rays(o, d, tmax)
         tm, (res, tval) = run_ours(q, rays, kind, args.repeats)
         row = {"name": name, "n": n, "ours": tm, "hits": float(np.mean(res >= 0) if kind == "closest" else np.mean(res))}
+        if args.count:
+            row["counts"] = traversal_counts(q, rays, kind)
         if embree is not None:
             for _ in range(args.repeats):  # best of the same number of runs as ours
                 with Timer() as te:
@@ -299,6 +330,21 @@ def main(argv=None) -> int:
             ew, ec = n / r["embree"].wall / 1e6, n / r["embree"].cpu / 1e6
             line += f"{ew:>13.3f}{ec:>8.3f}{ow / ew:>7.2f}{oc / ec:>10.2f}{100 * r['agree']:>9.2f}"
         print(line)
+    if args.count:
+        print()
+        hdr = f"{'per ray':<20}" + "".join(f"{f:>10}" for f in COUNT_FIELDS) + f"{'ns/node':>10}{'ns/visit':>10}"
+        print(hdr)
+        print("-" * len(hdr))
+        for r in rows:
+            mean = r["counts"].mean(axis=0)
+            tot = r["counts"].sum(axis=0, dtype=np.int64)
+            ns_node = r["ours"].cpu / max(int(tot[0]), 1) * 1e9
+            ns_visit = r["ours"].cpu / max(int(tot[0] + tot[2]), 1) * 1e9
+            print(f"{r['name']:<20}" + "".join(f"{m:>10.2f}" for m in mean) + f"{ns_node:>10.1f}{ns_visit:>10.1f}")
+        print(
+            "entered: children entered per ray over its node tests; ns/node: the timed query's CPU-s "
+            "over the nodes tested (leaf work included); ns/visit: over nodes + leaves."
+        )
     print()
     print(
         "Mr/s: million rays per wall-clock second; /CPU-s: per CPU second of the whole process "

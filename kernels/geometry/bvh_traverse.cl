@@ -40,6 +40,21 @@
 #define BVH_KEY_MISS 0x7FFFFFFF
 #define BVH_KEY_DIST(k) as_float((k) & 0x7FFFFFF8)
 
+// Traversal counters (bench/rays.py --count, kernels/geometry/trace_counts.cl): built
+// with -DBVH_COUNT the walks add up what one ray does; without it BVH_COUNT_ADD is
+// nothing and the walks' code is the same as if the counters did not exist.
+typedef struct {
+    int nodes;    // wide nodes tested (8 slab tests each)
+    int entered;  // children entered (nodes and leaves), summed over those tests
+    int leaves;   // leaves visited
+    int packets;  // leaf packets tested (W primitives each)
+} BvhCount;
+#ifdef BVH_COUNT
+#define BVH_COUNT_ADD(c, field, n) ((c)->field += (n))
+#else
+#define BVH_COUNT_ADD(c, field, n) ((void)0)
+#endif
+
 typedef struct {
     float3 o, d;
     float ix, iy, iz;     // 1 / d (components below 1e-20 in magnitude replaced by +-1e-20)
@@ -139,16 +154,22 @@ inline void bvh_prefetch(__global const float* restrict nodes, __global const fl
 // Any-hit test of a leaf's npk packets of one kind: whether one is hit with t < tmax
 // (always inlined, so that both traversals get the same straight-line code).
 inline __attribute__((always_inline)) bool bvh_leaf_any_hit(__global const float* restrict pk, int npk, int kind,
-                                                            const BvhRay* R, float tmax) {
+                                                            const BvhRay* R, float tmax, BvhCount* cnt) {
     if (kind == LEAF_TRI) {
-        for (int i = 0; i < npk; ++i, pk += TRI_ROWS * GEOM_PACKET_W)
+        for (int i = 0; i < npk; ++i, pk += TRI_ROWS * GEOM_PACKET_W) {
+            BVH_COUNT_ADD(cnt, packets, 1);
             if (tri_packet_any(pk, R->o, R->d, R->dsc, tmax)) return true;
+        }
     } else if (kind == LEAF_PAR) {
-        for (int i = 0; i < npk; ++i, pk += PAR_ROWS * GEOM_PACKET_W)
+        for (int i = 0; i < npk; ++i, pk += PAR_ROWS * GEOM_PACKET_W) {
+            BVH_COUNT_ADD(cnt, packets, 1);
             if (par_packet_any(pk, R->o, R->d, R->dsc, tmax)) return true;
+        }
     } else {
-        for (int i = 0; i < npk; ++i, pk += SPH_ROWS * GEOM_PACKET_W)
+        for (int i = 0; i < npk; ++i, pk += SPH_ROWS * GEOM_PACKET_W) {
+            BVH_COUNT_ADD(cnt, packets, 1);
             if (sph_packet_any(pk, R->o, R->d, R->a, R->inva, R->time, tmax)) return true;
+        }
     }
     return false;
 }
@@ -166,6 +187,9 @@ typedef struct {
     int sp;
     int st_ref[BVH_STACK];
     int st_key[BVH_STACK];
+#ifdef BVH_COUNT
+    BvhCount count;
+#endif
 } BvhWalk;
 
 // Start a walk for o + t d, 0 < t < tmax; false if there is nothing to walk (no hit).
@@ -178,6 +202,9 @@ inline __attribute__((always_inline)) bool bvh_walk_begin(BvhWalk* w, int root, 
     w->ref = root;
     w->minkey = -1;
     w->sp = 0;
+#ifdef BVH_COUNT
+    w->count.nodes = w->count.entered = w->count.leaves = w->count.packets = 0;
+#endif
     if (root == BVH_EMPTY_REF || !(tmax > 0.0f)) return false;
     w->R = bvh_ray(o, d);
     w->R.time = time;
@@ -201,6 +228,8 @@ inline __attribute__((always_inline)) bool bvh_walk_step(__global const float* r
             w->minkey = -1;
         }
         const int bits = bvh_bits(m);
+        BVH_COUNT_ADD(&w->count, nodes, 1);
+        BVH_COUNT_ADD(&w->count, entered, __builtin_popcount(bits));
         if (bits) {
             pop = false;
             Int8Lanes cl;
@@ -254,6 +283,8 @@ inline __attribute__((always_inline)) bool bvh_walk_step(__global const float* r
         const int npk = LEAF_PACKETS(code);
         const int kind = LEAF_KIND(code);
         __global const float* restrict pk = LEAF_PRIMS(prims, code);
+        BVH_COUNT_ADD(&w->count, leaves, 1);
+        BVH_COUNT_ADD(&w->count, packets, npk);
         if (kind == LEAF_TRI) {
             for (int i = 0; i < npk; ++i, pk += TRI_ROWS * GEOM_PACKET_W)
                 w->found |= tri_packet_closest(pk, w->R.o, w->R.d, w->R.dsc, &w->tcur, &w->hu, &w->hv, &w->prim);
@@ -321,8 +352,10 @@ inline bool bvh_closest_at(__global const float* restrict nodes, __global const 
 }
 
 // Any hit with 0 < t < tmax (shadow rays) at a time over the shutter: children in slot order.
-inline bool bvh_occluded_at(__global const float* restrict nodes, __global const float* restrict prims, int root,
-                            float3 o, float3 d, float tmax, float time) {
+// cnt: where -DBVH_COUNT builds add up the walk's work (unused otherwise).
+inline __attribute__((always_inline)) bool bvh_occluded_walk(__global const float* restrict nodes,
+                                                             __global const float* restrict prims, int root, float3 o,
+                                                             float3 d, float tmax, float time, BvhCount* cnt) {
     if (root == BVH_EMPTY_REF || !(tmax > 0.0f)) return false;
     BvhRay R = bvh_ray(o, d);
     R.time = time;
@@ -342,6 +375,8 @@ inline bool bvh_occluded_at(__global const float* restrict nodes, __global const
                 minlane = -1;
             }
             int bits = bvh_bits(m);
+            BVH_COUNT_ADD(cnt, nodes, 1);
+            BVH_COUNT_ADD(cnt, entered, __builtin_popcount(bits));
             if (bits) {
                 Int8Lanes cl;
                 cl.v = *(__global const int8*)(nb + BVH_CHILD_OFFSET);
@@ -369,7 +404,8 @@ inline bool bvh_occluded_at(__global const float* restrict nodes, __global const
             const int npk = LEAF_PACKETS(code);
             const int kind = LEAF_KIND(code);
             __global const float* restrict pk = LEAF_PRIMS(prims, code);
-            if (bvh_leaf_any_hit(pk, npk, kind, &R, tmax)) return true;
+            BVH_COUNT_ADD(cnt, leaves, 1);
+            if (bvh_leaf_any_hit(pk, npk, kind, &R, tmax, cnt)) return true;
         }
         if (sp == 0) return false;
         ref = st_ref[--sp];
@@ -378,6 +414,12 @@ inline bool bvh_occluded_at(__global const float* restrict nodes, __global const
             minlane = st_key[sp];
         }
     }
+}
+
+inline bool bvh_occluded_at(__global const float* restrict nodes, __global const float* restrict prims, int root,
+                            float3 o, float3 d, float tmax, float time) {
+    BvhCount unused;
+    return bvh_occluded_walk(nodes, prims, root, o, d, tmax, time, &unused);
 }
 
 // Any hit with 0 < t < tmax (shadow rays), at time 0.
