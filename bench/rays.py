@@ -131,6 +131,66 @@ def shadow_rays(tris, bounds, n, rng):
     return o.astype(np.float32), (light - o).astype(np.float32)
 
 
+def scene_geometry(path: str):
+    """A clfarm scene file's world-space triangles, parallelogram pairs, the emitters' triangles and
+    its camera (worker/scene_compile.py): the geometry the path tracer traverses."""
+    import json
+    from pathlib import Path
+
+    from service.scene import validate_scene
+    from worker.assets import AssetSource
+    from worker.scene_compile import compile_scene
+
+    p = Path(path)
+    scene = validate_scene(json.loads(p.read_text()))
+    cs = compile_scene(scene, AssetSource(base_dir=p.parent))
+    emitters = cs.triangles[cs.tri_info[:, 2] >= 0]
+    return np.asarray(cs.triangles, np.float32), cs.parallelograms, emitters, scene.camera.model_dump()
+
+
+def camera_rays(camera: dict, width: int, height: int):
+    """The scene camera's pinhole rays through pixel centres, in TILE x TILE tile order."""
+    eye = np.asarray(camera["eye"], np.float64)
+    fwd = _normalize(np.asarray(camera["target"], np.float64) - eye)
+    right = _normalize(np.cross(fwd, np.asarray(camera.get("up", (0.0, 1.0, 0.0)), np.float64)))
+    up = np.cross(right, fwd)
+    tan = np.tan(np.radians(float(camera.get("fov", 40.0))) / 2)
+    ty, tx = np.divmod(np.arange(((height + TILE - 1) // TILE) * ((width + TILE - 1) // TILE)), (width + TILE - 1) // TILE)
+    ly, lx = np.divmod(np.arange(TILE * TILE), TILE)
+    px = (tx[:, None] * TILE + lx[None, :]).ravel()
+    py = (ty[:, None] * TILE + ly[None, :]).ravel()
+    keep = (px < width) & (py < height)
+    px, py = px[keep], py[keep]
+    sx = ((px + 0.5) / width * 2 - 1) * tan * width / height
+    sy = (1 - (py + 0.5) / height * 2) * tan
+    d = fwd[None, :] + sx[:, None] * right[None, :] + sy[:, None] * up[None, :]
+    return np.broadcast_to(eye, d.shape).astype(np.float32), _normalize(d).astype(np.float32)
+
+
+def bounce_rays(tris, bounds, n, rng):
+    """Diffuse bounces: area-weighted points on every surface (walls included), cosine-distributed
+    directions about the geometric normal (the winding's side: the walls' inside, the meshes' outside)."""
+    p, nrm = surface_points(tris, n, rng)
+    r1, r2 = rng.random(n), rng.random(n)
+    a = np.where(np.abs(nrm[:, :1]) > 0.9, [[0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0]])
+    t = _normalize(np.cross(nrm, a))
+    b = np.cross(nrm, t)
+    s, phi = np.sqrt(r1), 2 * np.pi * r2
+    d = t * (s * np.cos(phi))[:, None] + b * (s * np.sin(phi))[:, None] + nrm * np.sqrt(1 - r1)[:, None]
+    eps = 1e-5 * float(np.linalg.norm(bounds[1] - bounds[0]))
+    return (p + nrm * eps).astype(np.float32), d.astype(np.float32)
+
+
+def light_rays(tris, emitters, bounds, n, rng):
+    """Shadow rays of light sampling: from points on the non-emitting surfaces to area-weighted points
+    on the emitters, d = light - o, tmax < 1."""
+    p, nrm = surface_points(tris, n, rng)
+    q, _ = surface_points(emitters, n, rng)
+    eps = 1e-5 * float(np.linalg.norm(bounds[1] - bounds[0]))
+    o = p + nrm * np.sign(np.sum((q - p) * nrm, axis=1, keepdims=True)) * eps
+    return o.astype(np.float32), (q - o).astype(np.float32)
+
+
 class Timer:
     def __enter__(self):
         self.w, self.c = time.perf_counter(), time.process_time()
@@ -210,7 +270,15 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--packet-width", type=int, default=None, help="leaf packet width (4 or 8)")
     ap.add_argument("--max-leaf", type=int, default=None, help="primitives per BVH leaf at most")
+    ap.add_argument("--packet-cost", type=float, default=None, help="SAH cost of a leaf packet against a node test")
+    ap.add_argument("--bins", type=int, default=None, help="SAH bins per axis")
     ap.add_argument("--options", default="", help="extra OpenCL build options")
+    ap.add_argument(
+        "--scene",
+        default=None,
+        help="a clfarm scene file instead of --mesh: its geometry (walls as parallelograms), the "
+        "camera's rays, diffuse bounces off every surface and shadow rays to its emitters",
+    )
     ap.add_argument("--no-embree", action="store_true")
     ap.add_argument(
         "--count",
@@ -245,7 +313,11 @@ def main(argv=None) -> int:
     print(f"wg method: {os.environ.get('POCL_WORK_GROUP_METHOD', '(PoCL default)')}, local size {dev.local_size}")
 
     t0 = time.perf_counter()
-    if args.mesh == "terrain":
+    pairs = camera = emitters = None
+    if args.scene:
+        tris, pairs, emitters, camera = scene_geometry(args.scene)
+        args.mesh = args.scene
+    elif args.mesh == "terrain":
         tris = terrain_with_rocks(args.triangles, seed=args.seed)
     elif args.mesh in MESHES:
         v, f = MESHES[args.mesh][0](args.triangles)
@@ -258,7 +330,11 @@ def main(argv=None) -> int:
         opts["packet_width"] = args.packet_width
     if args.max_leaf:
         opts["max_leaf"] = args.max_leaf
-    geo = GeometryBuffers.build(tris, np.zeros((0, 4), np.float32), **opts)
+    if args.packet_cost is not None:
+        opts["packet_cost"] = args.packet_cost
+    if args.bins:
+        opts["bins"] = args.bins
+    geo = GeometryBuffers.build(tris, np.zeros((0, 4), np.float32), pairs, **opts)
     st = geo.bvh.stats
     print(
         f"BVH build: {geo.build_seconds:.3f} s  ({st['wide_nodes']:,} 8-wide nodes, {st['packets']:,} packets of "
@@ -272,6 +348,10 @@ def main(argv=None) -> int:
     rng = np.random.default_rng(args.seed + 1)
     side = int(round(np.sqrt(args.rays)))
     sets = {
+        "camera (coherent)": ("closest", *camera_rays(camera, side, side), 3.0e38),
+        "bounce (diffuse)": ("closest", *bounce_rays(tris, geo.bounds, args.rays, rng), 3.0e38),
+        "light (any hit)": ("occluded", *light_rays(tris, emitters, geo.bounds, args.rays, rng), 0.9999),
+    } if args.scene else {
         "primary (coherent)": ("closest", *primary_rays(geo.bounds, side, side), 3.0e38),
         "incoherent": ("closest", *incoherent_rays(tris, geo.bounds, args.rays, rng), 3.0e38),
         "shadow (any hit)": ("occluded", *shadow_rays(tris, geo.bounds, args.rays, rng), 0.999),
