@@ -252,6 +252,19 @@ static int tasks_push(TaskList *l, Task t) {
     return 0;
 }
 
+/* The split by kind: best_axis of a node split into its triangles and its parallelograms. */
+#define KIND_AXIS 3
+
+/* Partition refs[0..cnt) into the triangles, then the parallelograms; returns where those start. */
+static int64_t partition_by_kind(Ref *refs, int64_t cnt) {
+    int64_t i = 0, j = cnt - 1;
+    while (i <= j) {
+        if (refs[i].prim >= 0) i++;
+        else { Ref tmp = refs[i]; refs[i] = refs[j]; refs[j] = tmp; j--; }
+    }
+    return i;
+}
+
 /* Build the BVH2 subtree of task `first` into B->nodes (its node already exists).
  * With `deferred`, subtrees of at most `grain` refs are not built but listed there;
  * nodes of at least PAR_BIN_MIN refs bin over `threads` slices (`sl`). */
@@ -363,6 +376,20 @@ static int build_nodes(Builder *B, Task first, TaskList *deferred, int64_t grain
                         if (cost < best) { best = cost; best_axis = a; best_split = b; }
                     }
                 }
+                if (mixed) {
+                    /* The split by kind as a candidate too: the parallelograms (a room's walls,
+                     * big and flat, their centroids at the room's sides) apart from the
+                     * triangles (a mesh inside the room). No centroid bin separates them, so
+                     * without it the top nodes mix walls with parts of the mesh, and their
+                     * room-sized boxes are entered by every ray (statue 100k in the box:
+                     * 4.5 node tests per diffuse bounce, bench/rays.py --scene --count). */
+                    Box tb, pb;
+                    box_empty(&tb);
+                    box_empty(&pb);
+                    for (int64_t i = 0; i < cnt; i++) box_grow_ref(refs[i].prim < 0 ? &pb : &tb, &refs[i]);
+                    double cost = box_area(&tb) * leaf_cost(B, cnt - npar) + box_area(&pb) * par_leaf_cost(B, npar);
+                    if (cost < best) { best = cost; best_axis = KIND_AXIS; best_split = -1; }
+                }
                 double area = box_area(&bb);
                 double split_cost = area > 0 ? 1.0 + best / area : INFINITY;
                 if (best_axis < 0) {
@@ -371,6 +398,9 @@ static int build_nodes(Builder *B, Task first, TaskList *deferred, int64_t grain
                     else forced = 1;
                 } else if (cnt <= lmax && leafc <= split_cost) {
                     make_leaf = 1;
+                } else if (best_axis == KIND_AXIS) {
+                    mid = partition_by_kind(refs, cnt);
+                    B->kind_splits++;
                 } else {
                     /* partition refs by bin of the chosen axis */
                     int a = best_axis;
@@ -400,12 +430,7 @@ static int build_nodes(Builder *B, Task first, TaskList *deferred, int64_t grain
         }
         if (make_leaf && mixed) {
             /* one kind per leaf: the triangles, then the parallelograms */
-            int64_t i = 0, j = cnt - 1;
-            while (i <= j) {
-                if (refs[i].prim >= 0) i++;
-                else { Ref tmp = refs[i]; refs[i] = refs[j]; refs[j] = tmp; j--; }
-            }
-            mid = i;
+            mid = partition_by_kind(refs, cnt);
             make_leaf = 0;
             B->kind_splits++;
         }
