@@ -4,6 +4,8 @@
     python -m bench.rays --triangles 100000 --rays 200000
     python -m bench.rays --mesh statue --triangles 100000 --no-embree   # a bench/meshes.py mesh
     python -m bench.rays --pocl pypi          # or debian: pick the PoCL (both may be installed)
+    python -m bench.rays --mesh statue --triangles 100000 --count    # + per-ray node visits
+    python -m bench.rays --scene /tmp/hp-scenes/statue-100k-diffuse.json --count
 
 Prints the OpenCL platform that ran, the BVH build time of the generated mesh
 (bench/meshes.py, fixed seed), then closest-hit Mrays/s for coherent primary
@@ -15,6 +17,14 @@ run, its commit time, the agreement of the hits, and the ratios ours / Embree,
 per wall-clock second and per CPU second (time.process_time: the whole
 process, PoCL's threads included). Each query runs --repeats times, ours and
 Embree's, and the fastest run counts.
+
+--count adds, per ray kind, what the walks did (a -DBVH_COUNT build of them,
+kernels/geometry/trace_counts.cl): wide nodes tested, children entered, leaves and
+leaf packets tested, and the timed query's CPU-ns per node test and per visit.
+--scene FILE takes a clfarm scene's geometry (walls as parallelograms) instead of
+--mesh, with the path tracer's ray kinds: the scene camera's rays, diffuse bounces
+off every surface, shadow rays to its emitters (docs/benchmarks.md, "Node visits
+per ray").
 
 What was measured on the 2-vCPU development machine (shared with other jobs,
 so compare per CPU-second; 1M triangles, 1M rays; ratios ours / Embree):
@@ -347,15 +357,19 @@ def main(argv=None) -> int:
 
     rng = np.random.default_rng(args.seed + 1)
     side = int(round(np.sqrt(args.rays)))
-    sets = {
-        "camera (coherent)": ("closest", *camera_rays(camera, side, side), 3.0e38),
-        "bounce (diffuse)": ("closest", *bounce_rays(tris, geo.bounds, args.rays, rng), 3.0e38),
-        "light (any hit)": ("occluded", *light_rays(tris, emitters, geo.bounds, args.rays, rng), 0.9999),
-    } if args.scene else {
-        "primary (coherent)": ("closest", *primary_rays(geo.bounds, side, side), 3.0e38),
-        "incoherent": ("closest", *incoherent_rays(tris, geo.bounds, args.rays, rng), 3.0e38),
-        "shadow (any hit)": ("occluded", *shadow_rays(tris, geo.bounds, args.rays, rng), 0.999),
-    }
+    sets = (
+        {
+            "camera (coherent)": ("closest", *camera_rays(camera, side, side), 3.0e38),
+            "bounce (diffuse)": ("closest", *bounce_rays(tris, geo.bounds, args.rays, rng), 3.0e38),
+            "light (any hit)": ("occluded", *light_rays(tris, emitters, geo.bounds, args.rays, rng), 0.9999),
+        }
+        if args.scene
+        else {
+            "primary (coherent)": ("closest", *primary_rays(geo.bounds, side, side), 3.0e38),
+            "incoherent": ("closest", *incoherent_rays(tris, geo.bounds, args.rays, rng), 3.0e38),
+            "shadow (any hit)": ("occluded", *shadow_rays(tris, geo.bounds, args.rays, rng), 0.999),
+        }
+    )
 
     embree = None
     if not args.no_embree:
