@@ -201,6 +201,21 @@ def light_rays(tris, emitters, bounds, n, rng):
     return o.astype(np.float32), (q - o).astype(np.float32)
 
 
+def mirror_rays(q, tris, o, d, bounds):
+    """The camera rays' mirror reflections off what they hit (a gold surface's next rays): from
+    each hit point, d reflected about the hit triangle's geometric normal; misses are dropped."""
+    t, _, _, prim = q.closest(o, d)
+    hit = prim >= 0
+    tri = tris[prim[hit]].astype(np.float64)
+    n = _normalize(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
+    dd = d[hit].astype(np.float64)
+    n = n * -np.sign(np.sum(n * dd, axis=1, keepdims=True))  # the side the ray came from
+    r = dd - 2 * np.sum(dd * n, axis=1, keepdims=True) * n
+    eps = 1e-5 * float(np.linalg.norm(bounds[1] - bounds[0]))
+    p = o[hit] + dd * t[hit, None] + n * eps
+    return p.astype(np.float32), r.astype(np.float32)
+
+
 class Timer:
     def __enter__(self):
         self.w, self.c = time.perf_counter(), time.process_time()
@@ -361,6 +376,7 @@ def main(argv=None) -> int:
         {
             "camera (coherent)": ("closest", *camera_rays(camera, side, side), 3.0e38),
             "bounce (diffuse)": ("closest", *bounce_rays(tris, geo.bounds, args.rays, rng), 3.0e38),
+            "mirror (camera's)": ("closest", *mirror_rays(q, tris, *camera_rays(camera, side, side), geo.bounds), 3.0e38),
             "light (any hit)": ("occluded", *light_rays(tris, emitters, geo.bounds, args.rays, rng), 0.9999),
         }
         if args.scene
