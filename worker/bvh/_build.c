@@ -1,7 +1,8 @@
 /*
  * clfarm BVH builder: binned-SAH BVH2 over primitive boxes (all three axes,
- * `bins` bins, leaf cost in packets of W primitives, depth capped by falling
- * back to object-median splits), collapsed to an 8-wide BVH by the optimal
+ * `bins` bins, and at a node of triangles and parallelograms the split by kind
+ * too; leaf cost in packets of W primitives, depth capped by falling back to
+ * object-median splits), collapsed to an 8-wide BVH by the optimal
  * SAH dynamic programme of Ylitie et al. 2017, and flattened into the two
  * float32 buffers the device traverses (kernels/geometry/bvh_layout.cl
  * documents the layout; keep both in sync).
