@@ -253,7 +253,15 @@ static int tasks_push(TaskList *l, Task t) {
     return 0;
 }
 
-/* The split by kind: best_axis of a node split into its triangles and its parallelograms. */
+/* The split by kind: best_axis of a node split into its triangles and its parallelograms.
+ * It is taken only where it beats the best centroid split by KIND_MARGIN: walls far from the
+ * mesh (a statue in a room) win by far more; where they lie on it (the floor under a
+ * heightfield, one box near enough) both cost about the same and the centroid split leaves
+ * the mesh more of the root's slots (the gold terrain 100k: 1.6-1.8 % fewer node tests for
+ * its camera and mirror rays, -2.5 % render time with the split by kind). */
+#ifndef KIND_MARGIN
+#define KIND_MARGIN 0.9
+#endif
 #define KIND_AXIS 3
 
 /* Partition refs[0..cnt) into the triangles, then the parallelograms; returns where those start. */
@@ -389,7 +397,7 @@ static int build_nodes(Builder *B, Task first, TaskList *deferred, int64_t grain
                     box_empty(&pb);
                     for (int64_t i = 0; i < cnt; i++) box_grow_ref(refs[i].prim < 0 ? &pb : &tb, &refs[i]);
                     double cost = box_area(&tb) * leaf_cost(B, cnt - npar) + box_area(&pb) * par_leaf_cost(B, npar);
-                    if (cost < best) { best = cost; best_axis = KIND_AXIS; best_split = -1; }
+                    if (cost < KIND_MARGIN * best) { best = cost; best_axis = KIND_AXIS; best_split = -1; }
                 }
                 double area = box_area(&bb);
                 double split_cost = area > 0 ? 1.0 + best / area : INFINITY;
