@@ -4,6 +4,8 @@
     python -m bench.rays --triangles 100000 --rays 200000
     python -m bench.rays --mesh statue --triangles 100000 --no-embree   # a bench/meshes.py mesh
     python -m bench.rays --pocl pypi          # or debian: pick the PoCL (both may be installed)
+    python -m bench.rays --mesh statue --triangles 100000 --count    # + per-ray node visits
+    python -m bench.rays --scene /tmp/hp-scenes/statue-100k-diffuse.json --count
 
 Prints the OpenCL platform that ran, the BVH build time of the generated mesh
 (bench/meshes.py, fixed seed), then closest-hit Mrays/s for coherent primary
@@ -15,6 +17,14 @@ run, its commit time, the agreement of the hits, and the ratios ours / Embree,
 per wall-clock second and per CPU second (time.process_time: the whole
 process, PoCL's threads included). Each query runs --repeats times, ours and
 Embree's, and the fastest run counts.
+
+--count adds, per ray kind, what the walks did (a -DBVH_COUNT build of them,
+kernels/geometry/trace_counts.cl): wide nodes tested, children entered, leaves and
+leaf packets tested, and the timed query's CPU-ns per node test and per visit.
+--scene FILE takes a clfarm scene's geometry (walls as parallelograms) instead of
+--mesh, with the path tracer's ray kinds: the scene camera's rays, diffuse bounces
+off every surface, shadow rays to its emitters (docs/benchmarks.md, "Node visits
+per ray").
 
 What was measured on the 2-vCPU development machine (shared with other jobs,
 so compare per CPU-second; 1M triangles, 1M rays; ratios ours / Embree):
@@ -131,6 +141,81 @@ def shadow_rays(tris, bounds, n, rng):
     return o.astype(np.float32), (light - o).astype(np.float32)
 
 
+def scene_geometry(path: str):
+    """A clfarm scene file's world-space triangles, parallelogram pairs, the emitters' triangles and
+    its camera (worker/scene_compile.py): the geometry the path tracer traverses."""
+    import json
+    from pathlib import Path
+
+    from service.scene import validate_scene
+    from worker.assets import AssetSource
+    from worker.scene_compile import compile_scene
+
+    p = Path(path)
+    scene = validate_scene(json.loads(p.read_text()))
+    cs = compile_scene(scene, AssetSource(base_dir=p.parent))
+    emitters = cs.triangles[cs.tri_info[:, 2] >= 0]
+    return np.asarray(cs.triangles, np.float32), cs.parallelograms, emitters, scene.camera.model_dump()
+
+
+def camera_rays(camera: dict, width: int, height: int):
+    """The scene camera's pinhole rays through pixel centres, in TILE x TILE tile order."""
+    eye = np.asarray(camera["eye"], np.float64)
+    fwd = _normalize(np.asarray(camera["target"], np.float64) - eye)
+    right = _normalize(np.cross(fwd, np.asarray(camera.get("up", (0.0, 1.0, 0.0)), np.float64)))
+    up = np.cross(right, fwd)
+    tan = np.tan(np.radians(float(camera.get("fov", 40.0))) / 2)
+    ty, tx = np.divmod(np.arange(((height + TILE - 1) // TILE) * ((width + TILE - 1) // TILE)), (width + TILE - 1) // TILE)
+    ly, lx = np.divmod(np.arange(TILE * TILE), TILE)
+    px = (tx[:, None] * TILE + lx[None, :]).ravel()
+    py = (ty[:, None] * TILE + ly[None, :]).ravel()
+    keep = (px < width) & (py < height)
+    px, py = px[keep], py[keep]
+    sx = ((px + 0.5) / width * 2 - 1) * tan * width / height
+    sy = (1 - (py + 0.5) / height * 2) * tan
+    d = fwd[None, :] + sx[:, None] * right[None, :] + sy[:, None] * up[None, :]
+    return np.broadcast_to(eye, d.shape).astype(np.float32), _normalize(d).astype(np.float32)
+
+
+def bounce_rays(tris, bounds, n, rng):
+    """Diffuse bounces: area-weighted points on every surface (walls included), cosine-distributed
+    directions about the geometric normal (the winding's side: the walls' inside, the meshes' outside)."""
+    p, nrm = surface_points(tris, n, rng)
+    r1, r2 = rng.random(n), rng.random(n)
+    a = np.where(np.abs(nrm[:, :1]) > 0.9, [[0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0]])
+    t = _normalize(np.cross(nrm, a))
+    b = np.cross(nrm, t)
+    s, phi = np.sqrt(r1), 2 * np.pi * r2
+    d = t * (s * np.cos(phi))[:, None] + b * (s * np.sin(phi))[:, None] + nrm * np.sqrt(1 - r1)[:, None]
+    eps = 1e-5 * float(np.linalg.norm(bounds[1] - bounds[0]))
+    return (p + nrm * eps).astype(np.float32), d.astype(np.float32)
+
+
+def light_rays(tris, emitters, bounds, n, rng):
+    """Shadow rays of light sampling: from points on the non-emitting surfaces to area-weighted points
+    on the emitters, d = light - o, tmax < 1."""
+    p, nrm = surface_points(tris, n, rng)
+    q, _ = surface_points(emitters, n, rng)
+    eps = 1e-5 * float(np.linalg.norm(bounds[1] - bounds[0]))
+    o = p + nrm * np.sign(np.sum((q - p) * nrm, axis=1, keepdims=True)) * eps
+    return o.astype(np.float32), (q - o).astype(np.float32)
+
+
+def mirror_rays(q, tris, o, d, bounds):
+    """The camera rays' mirror reflections off what they hit (a gold surface's next rays): from
+    each hit point, d reflected about the hit triangle's geometric normal; misses are dropped."""
+    t, _, _, prim = q.closest(o, d)
+    hit = prim >= 0
+    tri = tris[prim[hit]].astype(np.float64)
+    n = _normalize(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
+    dd = d[hit].astype(np.float64)
+    n = n * -np.sign(np.sum(n * dd, axis=1, keepdims=True))  # the side the ray came from
+    r = dd - 2 * np.sum(dd * n, axis=1, keepdims=True) * n
+    eps = 1e-5 * float(np.linalg.norm(bounds[1] - bounds[0]))
+    p = o[hit] + dd * t[hit, None] + n * eps
+    return p.astype(np.float32), r.astype(np.float32)
+
+
 class Timer:
     def __enter__(self):
         self.w, self.c = time.perf_counter(), time.process_time()
@@ -166,6 +251,29 @@ def run_ours(q, rays, kind, repeats):
     return best, result
 
 
+COUNT_FIELDS = ("nodes", "entered", "leaves", "packets")
+
+
+def traversal_counts(q, rays, kind) -> np.ndarray:
+    """Per-ray work of the closest-hit or any-hit walk: (n, 4) int32 of nodes tested,
+    children entered, leaves visited and leaf packets tested (kernels/geometry/trace_counts.cl,
+    built with -DBVH_COUNT; the timed queries run the plain build)."""
+    import pyopencl as cl
+
+    import kernels
+
+    dev = q.device
+    opts = ("-DBVH_COUNT",) + q.geometry.build_options()
+    program = dev.program(kernels.source("geometry/trace_counts.cl"), opts)
+    kernel = cl.Kernel(program, "count_closest" if kind == "closest" else "count_occluded")
+    n, ob, db = rays
+    out = cl.Buffer(dev.ctx, cl.mem_flags.WRITE_ONLY, max(n, 1) * 16)
+    kernel(dev.queue, (dev.global_size(n),), (dev.local_size,), *q.dev_geometry.kernel_args, ob, db, np.int32(n), out)
+    res = np.empty((max(n, 1), 4), np.int32)
+    cl.enqueue_copy(dev.queue, res, out)
+    return res[:n]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.rays", description=__doc__.split("\n")[0])
     ap.add_argument("--triangles", type=int, default=1_000_000, help="mesh size (about)")
@@ -187,8 +295,22 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--packet-width", type=int, default=None, help="leaf packet width (4 or 8)")
     ap.add_argument("--max-leaf", type=int, default=None, help="primitives per BVH leaf at most")
+    ap.add_argument("--packet-cost", type=float, default=None, help="SAH cost of a leaf packet against a node test")
+    ap.add_argument("--bins", type=int, default=None, help="SAH bins per axis")
     ap.add_argument("--options", default="", help="extra OpenCL build options")
+    ap.add_argument(
+        "--scene",
+        default=None,
+        help="a clfarm scene file instead of --mesh: its geometry (walls as parallelograms), the "
+        "camera's rays, diffuse bounces off every surface and shadow rays to its emitters",
+    )
     ap.add_argument("--no-embree", action="store_true")
+    ap.add_argument(
+        "--count",
+        action="store_true",
+        help="also count each ray's work (a -DBVH_COUNT build of the walks): nodes tested, children "
+        "entered, leaves and leaf packets per ray, and ns of the timed query's CPU per node visit",
+    )
     args = ap.parse_args(argv)
 
     if args.pocl:
@@ -216,7 +338,11 @@ def main(argv=None) -> int:
     print(f"wg method: {os.environ.get('POCL_WORK_GROUP_METHOD', '(PoCL default)')}, local size {dev.local_size}")
 
     t0 = time.perf_counter()
-    if args.mesh == "terrain":
+    pairs = camera = emitters = None
+    if args.scene:
+        tris, pairs, emitters, camera = scene_geometry(args.scene)
+        args.mesh = args.scene
+    elif args.mesh == "terrain":
         tris = terrain_with_rocks(args.triangles, seed=args.seed)
     elif args.mesh in MESHES:
         v, f = MESHES[args.mesh][0](args.triangles)
@@ -229,7 +355,11 @@ def main(argv=None) -> int:
         opts["packet_width"] = args.packet_width
     if args.max_leaf:
         opts["max_leaf"] = args.max_leaf
-    geo = GeometryBuffers.build(tris, np.zeros((0, 4), np.float32), **opts)
+    if args.packet_cost is not None:
+        opts["packet_cost"] = args.packet_cost
+    if args.bins:
+        opts["bins"] = args.bins
+    geo = GeometryBuffers.build(tris, np.zeros((0, 4), np.float32), pairs, **opts)
     st = geo.bvh.stats
     print(
         f"BVH build: {geo.build_seconds:.3f} s  ({st['wide_nodes']:,} 8-wide nodes, {st['packets']:,} packets of "
@@ -242,11 +372,20 @@ def main(argv=None) -> int:
 
     rng = np.random.default_rng(args.seed + 1)
     side = int(round(np.sqrt(args.rays)))
-    sets = {
-        "primary (coherent)": ("closest", *primary_rays(geo.bounds, side, side), 3.0e38),
-        "incoherent": ("closest", *incoherent_rays(tris, geo.bounds, args.rays, rng), 3.0e38),
-        "shadow (any hit)": ("occluded", *shadow_rays(tris, geo.bounds, args.rays, rng), 0.999),
-    }
+    sets = (
+        {
+            "camera (coherent)": ("closest", *camera_rays(camera, side, side), 3.0e38),
+            "bounce (diffuse)": ("closest", *bounce_rays(tris, geo.bounds, args.rays, rng), 3.0e38),
+            "mirror (camera's)": ("closest", *mirror_rays(q, tris, *camera_rays(camera, side, side), geo.bounds), 3.0e38),
+            "light (any hit)": ("occluded", *light_rays(tris, emitters, geo.bounds, args.rays, rng), 0.9999),
+        }
+        if args.scene
+        else {
+            "primary (coherent)": ("closest", *primary_rays(geo.bounds, side, side), 3.0e38),
+            "incoherent": ("closest", *incoherent_rays(tris, geo.bounds, args.rays, rng), 3.0e38),
+            "shadow (any hit)": ("occluded", *shadow_rays(tris, geo.bounds, args.rays, rng), 0.999),
+        }
+    )
 
     embree = None
     if not args.no_embree:
@@ -269,6 +408,8 @@ def main(argv=None) -> int:
         rays = q.upload_rays(o, d, tmax)
         tm, (res, tval) = run_ours(q, rays, kind, args.repeats)
         row = {"name": name, "n": n, "ours": tm, "hits": float(np.mean(res >= 0) if kind == "closest" else np.mean(res))}
+        if args.count:
+            row["counts"] = traversal_counts(q, rays, kind)
         if embree is not None:
             for _ in range(args.repeats):  # best of the same number of runs as ours
                 with Timer() as te:
@@ -299,6 +440,21 @@ def main(argv=None) -> int:
             ew, ec = n / r["embree"].wall / 1e6, n / r["embree"].cpu / 1e6
             line += f"{ew:>13.3f}{ec:>8.3f}{ow / ew:>7.2f}{oc / ec:>10.2f}{100 * r['agree']:>9.2f}"
         print(line)
+    if args.count:
+        print()
+        hdr = f"{'per ray':<20}" + "".join(f"{f:>10}" for f in COUNT_FIELDS) + f"{'ns/node':>10}{'ns/visit':>10}"
+        print(hdr)
+        print("-" * len(hdr))
+        for r in rows:
+            mean = r["counts"].mean(axis=0)
+            tot = r["counts"].sum(axis=0, dtype=np.int64)
+            ns_node = r["ours"].cpu / max(int(tot[0]), 1) * 1e9
+            ns_visit = r["ours"].cpu / max(int(tot[0] + tot[2]), 1) * 1e9
+            print(f"{r['name']:<20}" + "".join(f"{m:>10.2f}" for m in mean) + f"{ns_node:>10.1f}{ns_visit:>10.1f}")
+        print(
+            "entered: children entered per ray over its node tests; ns/node: the timed query's CPU-s "
+            "over the nodes tested (leaf work included); ns/visit: over nodes + leaves."
+        )
     print()
     print(
         "Mr/s: million rays per wall-clock second; /CPU-s: per CPU second of the whole process "
