@@ -29,6 +29,10 @@ scene's field-naming messages are printed); 3 the farm cannot be reached (or
 
 import os
 
+from . import startup_timeline  # isort: split
+
+startup_timeline.mark("cli: imports begin")
+
 # numpy's BLAS would start a thread per core that spins while the render's PoCL threads work
 # (~3.5 % of an in-process render's CPU samples); the CLI does no large linear algebra. Set before
 # anything imports numpy; a user's own OPENBLAS_NUM_THREADS wins.
@@ -55,6 +59,7 @@ from .cli_denoise import denoise as denoise_command
 from .logging_setup import configure_logging
 from .settings import Settings, without_password
 
+startup_timeline.mark("cli: imports done")
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="clfarm: a distributed OpenCL render farm.")
 console = Console(stderr=True)
 out = Console()
@@ -90,6 +95,7 @@ def _global(
     """Flags override the CLFARM_* environment variables (one Settings class)."""
     overrides = {k: v for k, v in {"url": url, "redis_url": redis_url, "token": token, "data": data}.items() if v is not None}
     ctx.obj = Settings(**overrides)
+    startup_timeline.mark("settings read")
 
 
 def _settings(ctx: typer.Context, **more) -> Settings:
@@ -826,6 +832,7 @@ def _render_in_process(settings: Settings, scene_path: Path, scene, output: Path
     # the mesh files load on a thread of their own while the worker's modules import and the device opens
     assets = AssetSource(base_dir=scene_path.parent, confine=not allow_outside)
     assets.prefetch_meshes(mesh_files(scene))
+    startup_timeline.mark("mesh prefetch started")
     from worker.bvh_sharing import DirectoryBvhShare
     from worker.device import default_device
     from worker.program_binaries import ProgramBinaries
@@ -837,6 +844,7 @@ def _render_in_process(settings: Settings, scene_path: Path, scene, output: Path
     from .output_files import OutputPathError
     from .scene import tile_grid
 
+    startup_timeline.mark("worker imported")
     total = len(tile_grid(scene.film))
     with Progress(
         TextColumn("[bold]rendering"), BarColumn(), MofNCompleteColumn(), TextColumn("tiles"), TimeElapsedColumn(), console=console
@@ -847,17 +855,22 @@ def _render_in_process(settings: Settings, scene_path: Path, scene, output: Path
         # the process's device, its programs loaded from their binaries where stored (worker/program_binaries.py);
         # a copy: the process-wide device (what a test's later renders use) keeps building from source
         device = dataclasses.replace(default_device(), binaries=ProgramBinaries.beside_pocl_cache())
+        startup_timeline.mark("device open")
         writer = _ImageWriterImport()
 
         def progress(done: int, n: int) -> None:
+            if done in (1, n):
+                startup_timeline.mark(f"tile {done}/{n} added")
             bar.update(task, completed=done, total=n)
             writer.start()
 
         image, seconds = render_frame(scene, assets, device=device, progress=progress, bvh_share=share)
+        startup_timeline.mark("frame assembled")
     try:  # (both checked before the render: what fails here is the disk itself, e.g. full)
         write_frame(output, image, scene, seconds, __version__)  # with film.denoise, the denoised layer too
         if preview:
             write_png(preview, image)
+        startup_timeline.mark("image written")
     except OSError as e:
         raise OutputPathError(f"the rendered image could not be written ({e.strerror or e})") from None
     console.print(f"wrote {output} in {seconds:.2f} s")
@@ -949,7 +962,9 @@ def _render(
     data = apply_overrides(load_scene_file(scene), spp)
     data = frame_document(data, frame, settings.limits)  # frame K as a still scene; every path below renders stills
     # A bad scene, or a file it names that is missing or outside its folder, fails here, before any farm starts.
+    startup_timeline.mark("scene file read")
     validated = validate_scene(data, settings.limits)
+    startup_timeline.mark("scene validated")
     check_named_files(validated, scene.parent, allow_outside=allow_outside)
     # and the files it writes, before a render that could take minutes is lost at its end
     check_writable("-o", output)
@@ -1007,6 +1022,7 @@ class _ExitAtOnce:
             signal.signal(signal.SIGINT, signal.SIG_IGN)  # (a second Ctrl-C does not interrupt the clean-up)
             abandon_unfinished()
             code = EXIT_INTERRUPTED
+        startup_timeline.report()
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(code if isinstance(code, int) else 0 if code is None else 1)

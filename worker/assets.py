@@ -26,6 +26,8 @@ from concurrent.futures import Future
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from service.startup_timeline import mark
+
 if TYPE_CHECKING:
     from service.scene.meshfile import MeshData
 
@@ -108,6 +110,7 @@ class AssetSource:
                     continue
                 try:
                     future.set_result(load_mesh(self.source_bytes(file, asset), fmt))
+                    mark(f"mesh {file or asset} loaded")
                 except BaseException as e:  # handed to `mesh`'s caller, raised there
                     future.set_exception(e)
 

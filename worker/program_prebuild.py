@@ -16,6 +16,7 @@ report (here it is dropped).
 from __future__ import annotations
 
 from service.scene import Scene
+from service.startup_timeline import mark
 
 from .device import Device
 from .film import splat_program
@@ -27,11 +28,14 @@ from .scene_device import scene_options
 def prebuild(device: Device, scene: Scene, cs: CompiledScene) -> None:
     """The film's program and, for the path tracer, the integrator's, into ``device``'s cache."""
     try:
+        mark("programs: prebuild starts")
         splat_program(device, scene.film)
+        mark("programs: film's built")
         if scene.integrator.type == "path":
             from .integrators.path import path_program
 
             # kernel_binding.scene_build_options' order: the geometry's defines, then the scene's
             path_program(device, alpha_mask_options(cs.alpha_masks) + scene_options(cs))
+            mark("programs: path tracer's built")
     except Exception:  # (the renderer's own build of the program reports it)
         pass

@@ -38,6 +38,7 @@ from service.protocol.tile_result import TileResult
 from service.scene import Scene
 from service.scene.tiles import Tile, splat_region, tile_grid
 from service.settings import get_settings
+from service.startup_timeline import mark
 
 from .assets import AssetSource
 from .device import Device, default_device
@@ -107,6 +108,7 @@ class SceneRenderer:
         started: dict = {}
 
         def start_geometry(g: GeometryInput) -> None:
+            mark("geometry in world space: BVH starts")
             step("bvh", 1, len(PREPARE_STEPS))
             cache = geometry_cache
             if g.alpha_masks.size or len(g.ellipsoids) or len(g.moving_spheres) or len(g.disks):  # (records)
@@ -151,15 +153,18 @@ class SceneRenderer:
             if started["cached"] is None:
                 # a Geometry, or a sequence frame's PreparedGeometry (built or refit); the future held the builder's input
                 started["made"] = started.pop("build").result()
+                mark("BVH ready")
                 trim_heap()
 
         programs = ThreadPoolExecutor(1, thread_name_prefix="clfarm-programs")
         try:
             self.compiled = cs = compile_scene(scene, assets, on_geometry=start_geometry)
+            mark("scene compiled")
             # the film's and the integrator's programs build while the scene buffers are made (worker/program_prebuild.py)
             programs.submit(program_prebuild.prebuild, self.device, scene, cs)
             trim_heap()  # the mesh load's temporaries, before the scene buffers (worker/heap_trim.py)
             self.scene_buffers = SceneBuffers(self.device, cs, before_triangles=geometry_ready)
+            mark("scene buffers uploaded")
             cached = started["cached"]
             self.bvh_built = cached is None
             self.bvh_refit = False
@@ -192,6 +197,7 @@ class SceneRenderer:
             # them, no copy; the BVH lets go of them as it goes
             self.device_geometry = self.geometry.upload(self.device, cs.alpha_masks, drop_host=True)
         trim_heap()  # what the BVH build or fetch and the uploads freed
+        mark("BVH uploaded")
         self.max_tile = scene.film.tile_size
         # PoCL spends ~0.7 ms per enqueue: passes get at least MIN_PASS_ITEMS samples
         # (32 spp for a 32x32 tile, ~12 ms of the path tracer on one core here), which
@@ -213,6 +219,7 @@ class SceneRenderer:
                 self.photon_source = self.trace_pass
         self.device.queue.finish()
         self.prepare_seconds = time.perf_counter() - t0
+        mark("renderer ready")
 
     def with_camera(self, scene: Scene) -> SceneRenderer:
         """This resident scene rendered as ``scene``, which differs from this renderer's scene only in
@@ -451,6 +458,7 @@ def render_frame(
                 progress(i + 1, len(tiles))
         return acc.image(), time.perf_counter() - t0
     workers = [renderer] + [renderer.lane() for _ in range(n_lanes - 1)]
+    mark("lanes ready")
     # Lane k renders tiles k, k + n, k + 2n, ... in that order, each on its own thread (one
     # single-thread pool per lane); this thread adds each tile to the frame as soon as it and
     # every tile before it are done: grid order, so the frame's float sums do not depend on the
