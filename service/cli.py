@@ -42,7 +42,6 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from . import startup_gc  # isort: split
 
 import contextlib
-import dataclasses
 import json
 import signal
 import tempfile
@@ -825,8 +824,11 @@ def up(
 
 
 # -- render -----------------------------------------------------------------------------
-def _render_in_process(settings: Settings, scene_path: Path, scene, output: Path, preview: Path | None, allow_outside: bool) -> None:
-    """``scene``: the validated Scene, its named files checked (`_render`)."""
+def _render_in_process(
+    settings: Settings, scene_path: Path, scene, output: Path, preview: Path | None, allow_outside: bool, device_preload
+) -> None:
+    """``scene``: the validated Scene, its named files checked (`_render`); ``device_preload``: the
+    `worker.device_preload.DevicePreload` that `_render` started."""
     from worker.assets import AssetSource, mesh_files
 
     # the mesh files load on a thread of their own while the worker's modules import and the device opens
@@ -834,8 +836,6 @@ def _render_in_process(settings: Settings, scene_path: Path, scene, output: Path
     assets.prefetch_meshes(mesh_files(scene))
     startup_timeline.mark("mesh prefetch started")
     from worker.bvh_sharing import DirectoryBvhShare
-    from worker.device import default_device
-    from worker.program_binaries import ProgramBinaries
     from worker.render import render_frame
 
     from . import __version__
@@ -852,9 +852,9 @@ def _render_in_process(settings: Settings, scene_path: Path, scene, output: Path
         task = bar.add_task("render", total=total)
         # Rendering the same geometry again (a new camera, more samples) reuses its BVH (docs/prepared-scenes.md).
         share = DirectoryBvhShare(settings.prepared_cache_dir, settings.prepared_cache_bytes) if settings.share_prepared else None
-        # the process's device, its programs loaded from their binaries where stored (worker/program_binaries.py);
-        # a copy: the process-wide device (what a test's later renders use) keeps building from source
-        device = dataclasses.replace(default_device(), binaries=ProgramBinaries.beside_pocl_cache())
+        # the process's device, its programs loaded from their binaries where stored (worker/program_binaries.py),
+        # opened on a thread since the command began (worker/device_preload.py)
+        device = device_preload.device()
         startup_timeline.mark("device open")
         writer = _ImageWriterImport()
 
@@ -865,6 +865,7 @@ def _render_in_process(settings: Settings, scene_path: Path, scene, output: Path
             writer.start()
 
         image, seconds = render_frame(scene, assets, device=device, progress=progress, bvh_share=share)
+        device.binaries.remember_used()  # what the next render preloads
         startup_timeline.mark("frame assembled")
     try:  # (both checked before the render: what fails here is the disk itself, e.g. full)
         write_frame(output, image, scene, seconds, __version__)  # with film.denoise, the denoised layer too
@@ -959,6 +960,12 @@ def _render(
     from .scene.frame_document import frame_document
     from .scene_files import apply_overrides, check_named_files, load_scene_file
 
+    device_preload = None
+    if in_process:
+        from worker.device_preload import DevicePreload
+
+        # the device opens, and the last render's programs build, while the scene is read and checked
+        device_preload = DevicePreload()
     data = apply_overrides(load_scene_file(scene), spp)
     data = frame_document(data, frame, settings.limits)  # frame K as a still scene; every path below renders stills
     # A bad scene, or a file it names that is missing or outside its folder, fails here, before any farm starts.
@@ -971,7 +978,7 @@ def _render(
     if preview:
         check_writable("--preview", preview)
     if in_process:
-        _render_in_process(settings, scene, validated, output, preview, allow_outside)
+        _render_in_process(settings, scene, validated, output, preview, allow_outside, device_preload)
         return
     if settings.url:
         raise typer.Exit(_render_on_farm(settings, settings.url, scene, data, output, preview, allow_outside))

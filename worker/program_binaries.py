@@ -24,14 +24,25 @@ generic work-group functions for the binary), so it runs on a thread of its own
 (`STORE_THREAD`), after the build from source it follows; `clfarm` waits for it before
 exiting (service/cli.py), as for the prepared-BVH store. Only `clfarm render --in-process`
 uses a store (service/cli.py): a farm worker builds its programs once per process anyway.
+
+Even from its binary the path tracer's program takes PoCL ~0.1-0.2 s, and which program a scene
+needs is known only once the scene is compiled (its defines), near the end of the start-up. So
+the store remembers the programs a process used (`remember_used`: their keys and build options,
+in the `RECENT` file), and the next process builds those from their binaries at its very start
+(`preload`, on the thread that opens the device: worker/device_preload.py), while the CLI's
+imports and the scene's validation run; `load` then takes the program built there (the same
+key: the same text, options, device and machine). A scene that needs other programs builds them
+as before; what the preload built for the previous scene is only dropped.
 """
 
 from __future__ import annotations
 
 import contextlib
 import hashlib
+import json
 import os
 import threading
+from concurrent.futures import Future
 from functools import cache
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -49,6 +60,10 @@ FOLDER = "clfarm-programs"
 KEY_VERSION = b"clfarm-program-binary-2\0"
 # what a stored file starts with, before its key (32 bytes) and its binary's SHA-256 (32 bytes)
 MAGIC = b"clfarm-program\0\0"
+# the programs the last process used, for the next one's `preload`: a JSON list of [key, options]
+RECENT = "recent.json"
+# at most this many are preloaded (a scene's film and integrator programs, and a few more)
+RECENT_MAX = 8
 
 
 @cache
@@ -95,6 +110,12 @@ class ProgramBinaries:
 
     def __init__(self, folder: str | os.PathLike):
         self.folder = Path(folder)
+        # what `preload` is building or built, by key: each taken once by `load`
+        self._preloaded: dict[str, Future] = {}
+        self._lock = threading.Lock()
+        # the (key, options) of each program this store loaded or stored, in order (`remember_used`)
+        self._used: list[tuple[str, tuple[str, ...]]] = []
+        self._recent: list[tuple[str, tuple[str, ...]]] | None = None  # the RECENT file as `preload` read it
 
     @classmethod
     def beside_pocl_cache(cls) -> ProgramBinaries:
@@ -113,6 +134,19 @@ class ProgramBinaries:
         import pyopencl as cl
 
         key = program_key(device, text, options)
+        with self._lock:
+            pending = self._preloaded.pop(key, None)
+        program = pending.result() if pending is not None else None
+        if program is None:
+            program = self._build(device, key, options)
+        if program is not None:
+            self._use(key, options)
+        return program
+
+    def _build(self, device: Device, key: str, options: tuple[str, ...]):
+        """The program built from the binary stored under ``key``, or None (that file then deleted)."""
+        import pyopencl as cl
+
         path = self.path(key)
         try:
             binary = _unframed(key, path.read_bytes())
@@ -127,9 +161,54 @@ class ProgramBinaries:
                 path.unlink()
             return None
 
+    def _use(self, key: str, options: tuple[str, ...]) -> None:
+        with self._lock:
+            if (key, options) not in self._used:
+                self._used.append((key, options))
+
+    def preload(self, device: Device) -> None:
+        """Build the programs the last process used (the `RECENT` file), from their binaries, on
+        this thread, one after another: `load` takes each (waiting for one still building). A
+        missing or unreadable file preloads nothing."""
+        recent = self._read_recent()
+        self._recent = recent
+        futures: dict[str, Future] = {}
+        with self._lock:
+            for key, _ in recent:
+                if key not in self._preloaded:
+                    futures[key] = self._preloaded[key] = Future()
+        for key, options in recent:
+            future = futures.get(key)
+            if future is None or not future.set_running_or_notify_cancel():
+                continue
+            try:
+                future.set_result(self._build(device, key, options))
+            except BaseException:  # (a program that does not build is built from source by its user)
+                future.set_result(None)
+
+    def _read_recent(self) -> list[tuple[str, tuple[str, ...]]]:
+        try:
+            items = json.loads((self.folder / RECENT).read_text())
+            recent = [(str(key), tuple(str(o) for o in options)) for key, options in items]
+        except (OSError, ValueError, TypeError):
+            return []
+        return [(key, options) for key, options in recent[:RECENT_MAX] if len(key) == 64 and all(c in "0123456789abcdef" for c in key)]
+
+    def remember_used(self) -> None:
+        """Write the programs this store loaded or stored so far as the `RECENT` file, for the next
+        process's `preload` (unless they are what it already says). A failed write is ignored."""
+        with self._lock:
+            used = list(self._used[:RECENT_MAX])
+        if not used or used == self._recent:
+            return
+        with contextlib.suppress(OSError):
+            write_atomic(self.folder / RECENT, json.dumps([[key, list(options)] for key, options in used]).encode(), durable=False)
+        self._recent = used
+
     def store_later(self, device: Device, program, text: str, options: tuple[str, ...]) -> threading.Thread:
         """Store ``program``'s binary on a thread of its own (`STORE_THREAD`), started and returned."""
         key = program_key(device, text, options)
+        self._use(key, options)
         thread = threading.Thread(target=self._store, args=(program, key), daemon=True, name=STORE_THREAD)
         thread.start()
         return thread

@@ -1,0 +1,64 @@
+"""The device of `clfarm render --in-process` opened on a thread of its own, from the command's start.
+
+Opening the device (importing pyopencl, PoCL's platform and context) and building the programs the
+last render used from their stored binaries (worker/program_binaries.py: `ProgramBinaries.preload`)
+take ~0.1-0.3 s, most of it in PoCL with the GIL released. Run on the main thread, after the
+scene's validation and the worker's imports, all of it was on the start-up's critical path; on
+this thread (`DevicePreload`, started as the command begins: service/cli.py) it runs while the
+main thread validates the scene, imports the worker and loads the meshes, and `device()` hands
+over what it made. Errors (no OpenCL platform) are raised by `device()`, where the main thread
+opened the device before, so a scene that fails validation still reports that first.
+
+The thread is not a daemon: an interpreter that exits early (bad input) waits for PoCL's build
+rather than tearing the process down under it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .device import Device
+
+THREAD = "clfarm-device-open"
+
+
+class DevicePreload:
+    """`default_device()` with a `ProgramBinaries` store beside PoCL's cache, made on `THREAD`."""
+
+    def __init__(self) -> None:
+        self._device: Device | None = None
+        self._error: BaseException | None = None
+        self._opened = threading.Event()  # set once the device is made, or its error caught
+        self._thread = threading.Thread(target=self._open, name=THREAD)
+        self._thread.start()
+
+    def _open(self) -> None:
+        from service.startup_timeline import mark
+
+        from .device import default_device
+        from .program_binaries import ProgramBinaries
+
+        try:
+            # a copy: the process-wide device (what a test's later renders use) keeps building from source
+            device = dataclasses.replace(default_device(), binaries=ProgramBinaries.beside_pocl_cache())
+            self._device = device
+            mark("device preload: device open")
+        except BaseException as e:  # (raised to the caller of `device`)
+            self._error = e
+            return
+        finally:
+            self._opened.set()
+        assert device.binaries is not None
+        device.binaries.preload(device)
+        mark("device preload: programs built")
+
+    def device(self) -> Device:
+        """The device, once opened (its preloaded programs may still be building: `ProgramBinaries.load` waits)."""
+        self._opened.wait()
+        if self._error is not None:
+            raise self._error
+        assert self._device is not None
+        return self._device
