@@ -824,17 +824,15 @@ def up(
 
 
 # -- render -----------------------------------------------------------------------------
-def _render_in_process(
-    settings: Settings, scene_path: Path, scene, output: Path, preview: Path | None, allow_outside: bool, device_preload
-) -> None:
-    """``scene``: the validated Scene, its named files checked (`_render`); ``device_preload``: the
-    `worker.device_preload.DevicePreload` that `_render` started."""
-    from worker.assets import AssetSource, mesh_files
+def _render_in_process(settings: Settings, scene, output: Path, preview: Path | None, head_start) -> None:
+    """``scene``: the validated Scene, its named files checked; ``head_start``: the `_InProcessHeadStart`
+    that `_render` started before validating it."""
+    from worker.assets import mesh_files
 
-    # the mesh files load on a thread of their own while the worker's modules import and the device opens
-    assets = AssetSource(base_dir=scene_path.parent, confine=not allow_outside)
+    assets = head_start.assets
+    # the guessed meshes the scene names load on (more start only now: a guess missed them), others are let go
+    assets.keep_prefetched(mesh_files(scene))
     assets.prefetch_meshes(mesh_files(scene))
-    startup_timeline.mark("mesh prefetch started")
     from worker.bvh_sharing import DirectoryBvhShare
     from worker.render import render_frame
 
@@ -854,7 +852,7 @@ def _render_in_process(
         share = DirectoryBvhShare(settings.prepared_cache_dir, settings.prepared_cache_bytes) if settings.share_prepared else None
         # the process's device, its programs loaded from their binaries where stored (worker/program_binaries.py),
         # opened on a thread since the command began (worker/device_preload.py)
-        device = device_preload.device()
+        device = head_start.device_preload.device()
         startup_timeline.mark("device open")
         writer = _ImageWriterImport()
 
@@ -876,6 +874,40 @@ def _render_in_process(
         raise OutputPathError(f"the rendered image could not be written ({e.strerror or e})") from None
     console.print(f"wrote {output} in {seconds:.2f} s")
     _exit_at_once.armed = True
+
+
+class _InProcessHeadStart:
+    """What ``render --in-process`` starts before the scene is validated (~0.1 s of schema build and
+    checks on the main thread, the worker's imports after it): the device and the last render's
+    programs on a thread (worker/device_preload.py), and, once the scene document is read, the
+    mesh files it names loading on another (`AssetSource.prefetch_meshes`, confined to the scene's
+    folder as the render is) and the kernel sources its programs need expanded on a third
+    (worker/program_prebuild.py: `warm_sources`). A scene that fails validation only wasted them."""
+
+    def __init__(self) -> None:
+        from worker.device_preload import DevicePreload
+
+        self.device_preload = DevicePreload()
+        self.assets = None
+
+    def prefetch_meshes(self, data, folder: Path, allow_outside: bool) -> None:
+        from worker.assets import AssetSource, mesh_files_of_document
+
+        self.assets = AssetSource(base_dir=folder, confine=not allow_outside)
+        self.assets.prefetch_meshes(mesh_files_of_document(data))
+        startup_timeline.mark("mesh prefetch started")
+        integrator = data.get("integrator") if isinstance(data, dict) else None
+        kind = integrator.get("type") if isinstance(integrator, dict) else None
+        import threading
+
+        threading.Thread(target=self._warm_sources, args=(str(kind),), daemon=True, name="clfarm-kernel-sources").start()
+
+    @staticmethod
+    def _warm_sources(kind: str) -> None:
+        from worker.program_prebuild import warm_sources
+
+        warm_sources(kind)
+        startup_timeline.mark("kernel sources expanded")
 
 
 class _ImageWriterImport:
@@ -960,14 +992,12 @@ def _render(
     from .scene.frame_document import frame_document
     from .scene_files import apply_overrides, check_named_files, load_scene_file
 
-    device_preload = None
-    if in_process:
-        from worker.device_preload import DevicePreload
-
-        # the device opens, and the last render's programs build, while the scene is read and checked
-        device_preload = DevicePreload()
+    # the device opens and the last render's programs build from here, while the scene is read and checked
+    head_start = _InProcessHeadStart() if in_process else None
     data = apply_overrides(load_scene_file(scene), spp)
     data = frame_document(data, frame, settings.limits)  # frame K as a still scene; every path below renders stills
+    if head_start is not None:
+        head_start.prefetch_meshes(data, scene.parent, allow_outside)
     # A bad scene, or a file it names that is missing or outside its folder, fails here, before any farm starts.
     startup_timeline.mark("scene file read")
     validated = validate_scene(data, settings.limits)
@@ -978,7 +1008,7 @@ def _render(
     if preview:
         check_writable("--preview", preview)
     if in_process:
-        _render_in_process(settings, scene, validated, output, preview, allow_outside, device_preload)
+        _render_in_process(settings, validated, output, preview, head_start)
         return
     if settings.url:
         raise typer.Exit(_render_on_farm(settings, settings.url, scene, data, output, preview, allow_outside))

@@ -68,3 +68,37 @@ def test_compile_scene_with_prefetched_meshes_gives_the_same_arrays(tmp_path):
     assert not assets._meshes
     for name in ("triangles", "tri_normals", "tri_uvs", "tri_info", "tri_ng", "lights"):
         assert getattr(got, name).tobytes() == getattr(want, name).tobytes(), name
+
+
+def test_the_document_guess_is_what_the_validated_scene_names(tmp_path):
+    """`mesh_files_of_document` (what `render --in-process` starts loading before validating) gives
+    `mesh_files` of the validated scene for files (suffix or format) and assets, and leaves out what
+    is not a mesh file, or is malformed, rather than raising."""
+    from worker.assets import mesh_files_of_document
+
+    sha = "ab" * 32
+    shapes = [
+        {"type": "mesh", "file": "a.obj"},
+        {"type": "mesh", "file": "B.PLY"},
+        {"type": "mesh", "file": "c.mesh", "format": "obj"},
+        {"type": "mesh", "asset": sha, "format": "ply"},
+        {"type": "mesh", "vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0]], "indices": [[0, 1, 2]]},
+        {"type": "sphere", "center": [0, 0, 0], "radius": 1.0},
+    ]
+    doc = scene(shapes, lights=[{"type": "point", "position": [0, 3, 0], "intensity": 1.0}])
+    assert mesh_files_of_document(doc) == mesh_files(validate_scene(doc))
+    assert mesh_files_of_document(doc) == [("a.obj", None, "obj"), ("B.PLY", None, "ply"), ("c.mesh", None, "obj"), (None, sha, "ply")]
+    odd = [{"type": "mesh", "file": 3}, {"type": "mesh", "file": "x.stl"}, {"type": "mesh", "asset": sha}, {"type": "mesh"}, "mesh", None]
+    assert mesh_files_of_document({"shapes": odd}) == []
+    assert mesh_files_of_document({"shapes": "mesh"}) == [] and mesh_files_of_document([1]) == []
+
+
+def test_keep_prefetched_lets_go_of_the_guesses_the_scene_does_not_name(tmp_path):
+    _obj(tmp_path / "a.obj")
+    _obj(tmp_path / "b.obj", seed=3)
+    assets = AssetSource(base_dir=tmp_path)
+    assets.prefetch_meshes([("a.obj", None, "obj"), ("b.obj", None, "obj")])
+    assets.keep_prefetched([("b.obj", None, "obj")])
+    assert list(assets._meshes) == [("b.obj", None, "obj")]
+    want = load_mesh((tmp_path / "b.obj").read_bytes(), "obj")
+    assert assets.mesh("b.obj", None, "obj").vertices.tobytes() == want.vertices.tobytes()

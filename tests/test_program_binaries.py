@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
 import pyopencl as cl
@@ -119,3 +120,34 @@ def test_a_cut_short_changed_or_moved_file_never_reaches_pocl(device, tmp_path):
         target.write_bytes(data)
         assert store.load(device, KERNEL, opts) is None
         assert not target.exists()
+
+
+def test_the_programs_a_process_used_are_preloaded_by_the_next(device, tmp_path):
+    """`remember_used` files the programs a store loaded or stored (recent.json); the next
+    process's store `preload`s them from their binaries, and `load` hands out that program (the
+    same results, bit for bit), once. A program not remembered, or a bad recent file, is loaded as before."""
+    options, other = ("-DPRELOAD_TEST",), ("-DPRELOAD_OTHER",)
+    first = ProgramBinaries(tmp_path / "bins")
+    from_source = _fresh(device, first).program(KERNEL, options)
+    _join_stores()
+    first.remember_used()
+    recent = json.loads((tmp_path / "bins" / "recent.json").read_text())
+    assert recent == [[program_key(device, KERNEL, options), list(options)]]
+    _fresh(device, first).program(KERNEL, other)  # (stored, not remembered)
+    _join_stores()
+
+    second = ProgramBinaries(tmp_path / "bins")
+    second.preload(device)
+    key = program_key(device, KERNEL, options)
+    assert set(second._preloaded) == {key} and second._preloaded[key].result() is not None
+    preloaded = second._preloaded[key].result()
+    got = second.load(device, KERNEL, options)
+    assert got is preloaded and not second._preloaded
+    assert np.array_equal(_run(device, got).view(np.uint32), _run(device, from_source).view(np.uint32))
+    assert second.load(device, KERNEL, other) is not None  # from its file, as without a preload
+
+    for bad in ("not json", '[["zz", []]]', '{"a": 1}', "[[1, 2, 3]]"):
+        (tmp_path / "bins" / "recent.json").write_text(bad)
+        third = ProgramBinaries(tmp_path / "bins")
+        third.preload(device)
+        assert not third._preloaded

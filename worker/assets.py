@@ -116,6 +116,37 @@ class AssetSource:
 
         threading.Thread(target=load_all, daemon=True, name="clfarm-mesh-prefetch").start()
 
+    def keep_prefetched(self, keys: Iterable[MeshKey]) -> None:
+        """Let go of the prefetched meshes whose keys are not in ``keys`` (a load not started yet
+        is not started): what `mesh_files_of_document` guessed and the validated scene does not name."""
+        wanted = set(keys)
+        for key in [k for k in self._meshes if k not in wanted]:
+            self._meshes.pop(key).cancel()
+
+
+def mesh_files_of_document(data) -> list[MeshKey]:
+    """`mesh_files` of a scene document not validated yet (``json.loads``' dicts and lists): what
+    ``render --in-process`` starts loading while the scene validates. A guess, made the way the
+    Mesh model makes them: `AssetSource.keep_prefetched` then keeps only what `mesh_files` of the
+    validated scene names (anything odd here is left out, not raised)."""
+    from service.scene.types import external_format
+
+    keys: list[MeshKey] = []
+    shapes = data.get("shapes") if isinstance(data, dict) else None
+    for shape in shapes if isinstance(shapes, list) else ():
+        if not isinstance(shape, dict) or shape.get("type") != "mesh" or shape.get("vertices") is not None:
+            continue
+        file, asset, fmt = shape.get("file"), shape.get("asset"), shape.get("format")
+        if not all(v is None or isinstance(v, str) for v in (file, asset, fmt)) or (file is None) == (asset is None):
+            continue
+        try:
+            fmt = external_format(file, asset, fmt, ("obj", "ply"))
+        except ValueError:
+            continue
+        if fmt in ("obj", "ply"):
+            keys.append((file, asset, fmt))
+    return keys
+
 
 def mesh_files(scene) -> list[MeshKey]:
     """The (file, asset, format) of each mesh file compile_scene loads as it is (a Mesh with a

@@ -473,4 +473,5 @@ def render_frame(
     finally:
         for pool in pools:  # after a failed tile: the queued tiles are dropped, the ones in hand finish
             pool.shutdown(wait=True, cancel_futures=True)
+    mark("lanes shut down")
     return acc.image(), time.perf_counter() - t0
