@@ -29,9 +29,8 @@ scene's field-naming messages are printed); 3 the farm cannot be reached (or
 
 import os
 
+# (with CLFARM_TIMELINE=1 its import is the timeline's first mark: service/startup_timeline.py)
 from . import startup_timeline  # isort: split
-
-startup_timeline.mark("cli: imports begin")
 
 # numpy's BLAS would start a thread per core that spins while the render's PoCL threads work
 # (~3.5 % of an in-process render's CPU samples); the CLI does no large linear algebra. Set before

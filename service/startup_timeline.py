@@ -51,3 +51,6 @@ def report() -> None:
         mark("exit")
         for wall, cpu, thread, name in sorted(_marks):
             print(f"timeline {wall:7.3f} s wall {cpu:7.3f} CPU-s  {thread:<22} {name}", file=sys.stderr)
+
+
+mark("cli: imports begin")  # (this module is service/cli.py's first import)

@@ -131,7 +131,6 @@ class ProgramBinaries:
     def load(self, device: Device, text: str, options: tuple[str, ...]):
         """The program built from its stored binary, or None (none stored, or one that does not
         build: that file is deleted)."""
-        import pyopencl as cl
 
         key = program_key(device, text, options)
         with self._lock:
