@@ -47,6 +47,7 @@ import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich.console import Console
@@ -56,6 +57,9 @@ from rich.table import Table
 from .cli_denoise import denoise as denoise_command
 from .logging_setup import configure_logging
 from .settings import Settings, without_password
+
+if TYPE_CHECKING:
+    from worker.assets import AssetSource
 
 startup_timeline.mark("cli: imports done")
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="clfarm: a distributed OpenCL render farm.")
@@ -829,6 +833,7 @@ def _render_in_process(settings: Settings, scene, output: Path, preview: Path | 
     from worker.assets import mesh_files
 
     assets = head_start.assets
+    assert assets is not None  # (_render read the document first)
     # the guessed meshes the scene names load on (more start only now: a guess missed them), others are let go
     assets.keep_prefetched(mesh_files(scene))
     assets.prefetch_meshes(mesh_files(scene))
@@ -887,13 +892,13 @@ class _InProcessHeadStart:
         from worker.device_preload import DevicePreload
 
         self.device_preload = DevicePreload()
-        self.assets = None
+        self.assets: AssetSource | None = None
 
     def prefetch_meshes(self, data, folder: Path, allow_outside: bool) -> None:
         from worker.assets import AssetSource, mesh_files_of_document
 
-        self.assets = AssetSource(base_dir=folder, confine=not allow_outside)
-        self.assets.prefetch_meshes(mesh_files_of_document(data))
+        self.assets = assets = AssetSource(base_dir=folder, confine=not allow_outside)
+        assets.prefetch_meshes(mesh_files_of_document(data))
         startup_timeline.mark("mesh prefetch started")
         integrator = data.get("integrator") if isinstance(data, dict) else None
         kind = integrator.get("type") if isinstance(integrator, dict) else None
