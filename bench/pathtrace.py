@@ -16,7 +16,9 @@ load, render, write the EXR), and prints ours / Mitsuba's wall time (the target 
 <= 1/1.5). ``--skip-scalar`` and ``--skip-cycles`` leave those anchors out;
 ``--end-to-end-only`` runs only those whole processes, ``--rounds`` times interleaved after
 an untimed round that warms every cache, and prints their medians (wall, CPU, cores busy,
-ours / Mitsuba's wall).
+ours / Mitsuba's wall); ``--timeline`` then runs ours once more with ``CLFARM_TIMELINE=1``
+and prints its phases (service/startup_timeline.py: wall since the process started, CPU-s,
+thread).
 docs/benchmarks.md has the figures and how they were measured.
 
 Its peak RSS is that of a process that rendered the scene once before (the warm-up);
@@ -312,7 +314,24 @@ def end_to_end(scene_path: str, spp: int, plain: str | None, tmp: str) -> dict[s
     return runs
 
 
-def end_to_end_rounds(scene_path: str, spp: int, rounds: int, skip_mitsuba: bool = False) -> None:
+def print_timeline(scene_path: str, spp: int, tmp: str) -> None:
+    """One more `clfarm render SCENE --spp N --in-process` with ``CLFARM_TIMELINE=1``
+    (service/startup_timeline.py): its phases as it printed them, wall since the process
+    started, CPU-s and thread (what the start-up's critical path is made of)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env.update(OPENBLAS_NUM_THREADS="1", CLFARM_TIMELINE="1")
+    out = os.path.join(tmp, "timeline.exr")
+    cmd = [sys.executable, "-m", "service.cli", "render", str(Path(scene_path).resolve()), "--spp", str(spp), "--in-process", "-o", out]
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=env)
+    print(f"the phases of one more `clfarm render --in-process` ({_load()}):")
+    for line in proc.stderr.splitlines():
+        if line.startswith("timeline "):
+            print("  " + line[len("timeline ") :])
+    if proc.returncode != 0:
+        print(f"  failed ({proc.returncode})")
+
+
+def end_to_end_rounds(scene_path: str, spp: int, rounds: int, skip_mitsuba: bool = False, timeline: bool = False) -> None:
     """`end_to_end` ``rounds`` times, the two processes interleaved, then the medians: wall, CPU
     and cores busy (CPU-s / wall-s of the whole process) of each, and ours / Mitsuba's wall per
     round and its median (the target is <= 1/1.5)."""
@@ -343,6 +362,8 @@ def end_to_end_rounds(scene_path: str, spp: int, rounds: int, skip_mitsuba: bool
     if ratios:
         ratio = statistics.median(ratios)
         print(f"end to end, whole process: ours takes {ratio:.2f}x Mitsuba llvm_ad_rgb's wall time, median (target <= 0.67)")
+    if timeline:
+        print_timeline(scene_path, spp, tmp)
 
 
 def spawn_plain(scene_path: str, out: str) -> str | None:
@@ -381,6 +402,11 @@ def main() -> None:
         action="store_true",
         help="with --scene: only the whole processes (clfarm render --in-process and the Mitsuba script), --rounds of them, medians",
     )
+    ap.add_argument(
+        "--timeline",
+        action="store_true",
+        help="with --end-to-end-only: then one more clfarm process with CLFARM_TIMELINE=1, its phases printed",
+    )
     args = ap.parse_args()
     if args.child:
         child(args.child, args.spp, args.out, args.scene)
@@ -388,7 +414,7 @@ def main() -> None:
     if args.end_to_end_only:
         if not args.scene:
             raise SystemExit("--end-to-end-only needs --scene")
-        end_to_end_rounds(args.scene, args.spp, args.rounds, skip_mitsuba=args.skip_mitsuba)
+        end_to_end_rounds(args.scene, args.spp, args.rounds, skip_mitsuba=args.skip_mitsuba, timeline=args.timeline)
         return
     if args.scene:
         d = json.loads(Path(args.scene).read_text())
