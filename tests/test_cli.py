@@ -122,10 +122,36 @@ def test_render_in_process_ends_without_the_teardown_once_its_files_are_written(
     r = subprocess.run(run, env=env, capture_output=True, text=True, timeout=300, cwd=REPO)
     assert r.returncode == 0, r.stderr
     assert "wrote" in r.stderr and "teardown ran" not in r.stderr
+    assert "timeline" not in r.stderr  # (only with CLFARM_TIMELINE)
     assert_same_image(out, reference(scene_file))
     assert len(list(cache.iterdir())) == 1  # the BVH it built, stored before the exit
     other = subprocess.run([sys.executable, "-c", code, "--version"], env=env, capture_output=True, text=True, timeout=120, cwd=REPO)
     assert other.returncode == 0 and "teardown ran" in other.stderr
+
+
+def test_render_in_process_prints_its_timeline_with_clfarm_timeline(scene_file, tmp_path):
+    """With CLFARM_TIMELINE=1, `clfarm render --in-process` prints its phases when it ends
+    (service/startup_timeline.py), in time order: the head start's threads among them (the device
+    opened on its thread, the mesh file loading before the scene is validated), and the image
+    is the same."""
+    out = tmp_path / "out.exr"
+    env = clean_env(CLFARM_TIMELINE="1", CLFARM_PREPARED_CACHE_DIR=str(tmp_path / "bvh-cache"))
+    r = clfarm("render", scene_file, "-o", out, "--in-process", "--spp", 8, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert_same_image(out, reference(scene_file))
+    marks = []
+    for line in r.stderr.splitlines():
+        if line.startswith("timeline "):
+            _, wall, _, _, cpu, _, thread, name = line.split(None, 7)
+            marks.append((float(wall), float(cpu), thread, name))
+    names = [m[3] for m in marks]
+    assert [m[0] for m in marks] == sorted(m[0] for m in marks) and names[0] == "cli: imports begin" and names[-1] == "exit"
+    threads = {m[3]: m[2] for m in marks}
+    assert threads["device preload: device open"] == "clfarm-device-open"
+    assert threads["mesh meshes/tri.obj loaded"] == "clfarm-mesh-prefetch"
+    in_order = (("mesh prefetch started", "scene validated"), ("renderer ready", "tile 1/4 added"), ("tile 4/4 added", "image written"))
+    for before, after in in_order:
+        assert names.index(before) < names.index(after), (before, after)
 
 
 STUCK_STORE = """
