@@ -25,6 +25,28 @@ if TYPE_CHECKING:
 THREAD = "clfarm-device-open"
 
 
+def _quiet_compiler_output() -> None:
+    """Drop pyopencl's CompilerWarning ("non-empty compiler output") when this module's thread
+    raises it: its builds are from the binaries of programs whose build log was shown when they
+    were built from source, and it runs before the scene is validated, so a scene that fails
+    validation would print it under its errors. Other threads' warnings are shown as before."""
+    import warnings
+
+    import pyopencl as cl
+
+    shown = warnings.showwarning
+    if getattr(shown, "clfarm_quiet_preload", False):
+        return
+
+    def showwarning(message, category, *args, **kwargs):
+        if issubclass(category, cl.CompilerWarning) and threading.current_thread().name == THREAD:
+            return
+        shown(message, category, *args, **kwargs)
+
+    showwarning.clfarm_quiet_preload = True  # type: ignore[attr-defined]
+    warnings.showwarning = showwarning
+
+
 class DevicePreload:
     """`default_device()` with a `ProgramBinaries` store beside PoCL's cache, made on `THREAD`."""
 
@@ -52,6 +74,7 @@ class DevicePreload:
         finally:
             self._opened.set()
         assert device.binaries is not None
+        _quiet_compiler_output()
         device.binaries.preload(device)
         mark("device preload: programs built")
 
