@@ -139,13 +139,20 @@ def test_the_programs_a_process_used_are_preloaded_by_the_next(device, tmp_path)
     second = ProgramBinaries(tmp_path / "bins")
     second.preload(device)
     key = program_key(device, KERNEL, options)
-    assert set(second._preloaded) == {key} and second._preloaded[key].result() is not None
-    preloaded = second._preloaded[key].result()
+    assert set(second._preloaded) == {key} and second._preloaded[key][1].result() is not None
+    preloaded = second._preloaded[key][1].result()
     got = second.load(device, KERNEL, options)
     assert got is preloaded and not second._preloaded
     assert np.array_equal(_run(device, got).view(np.uint32), _run(device, from_source).view(np.uint32))
     assert second.load(device, KERNEL, other) is not None  # from its file, as without a preload
 
+    # a program preloaded with other options than the key's (a changed recent file) is not handed out
+    (tmp_path / "bins" / "recent.json").write_text(json.dumps([[key, ["-DNOT_ITS_OPTIONS"]]]))
+    fourth = ProgramBinaries(tmp_path / "bins")
+    fourth.preload(device)
+    odd = fourth._preloaded[key][1].result()
+    got = fourth.load(device, KERNEL, options)
+    assert got is not None and got is not odd
     for bad in ("not json", '[["zz", []]]', '{"a": 1}', "[[1, 2, 3]]"):
         (tmp_path / "bins" / "recent.json").write_text(bad)
         third = ProgramBinaries(tmp_path / "bins")

@@ -110,8 +110,8 @@ class ProgramBinaries:
 
     def __init__(self, folder: str | os.PathLike):
         self.folder = Path(folder)
-        # what `preload` is building or built, by key: each taken once by `load`
-        self._preloaded: dict[str, Future] = {}
+        # what `preload` is building or built, by key, with the options it was built with: each taken once by `load`
+        self._preloaded: dict[str, tuple[tuple[str, ...], Future]] = {}
         self._lock = threading.Lock()
         # the (key, options) of each program this store loaded or stored, in order (`remember_used`)
         self._used: list[tuple[str, tuple[str, ...]]] = []
@@ -135,7 +135,8 @@ class ProgramBinaries:
         key = program_key(device, text, options)
         with self._lock:
             pending = self._preloaded.pop(key, None)
-        program = pending.result() if pending is not None else None
+        # (built with the options asked for: the RECENT file names them beside the key, which cannot be checked there)
+        program = pending[1].result() if pending is not None and pending[0] == options else None
         if program is None:
             program = self._build(device, key, options)
         if program is not None:
@@ -173,9 +174,10 @@ class ProgramBinaries:
         self._recent = recent
         futures: dict[str, Future] = {}
         with self._lock:
-            for key, _ in recent:
+            for key, options in recent:
                 if key not in self._preloaded:
-                    futures[key] = self._preloaded[key] = Future()
+                    futures[key] = Future()
+                    self._preloaded[key] = (options, futures[key])
         for key, options in recent:
             future = futures.get(key)
             if future is None or not future.set_running_or_notify_cancel():
