@@ -886,9 +886,10 @@ class _InProcessHeadStart:
     programs on a thread (worker/device_preload.py), and, once the scene document is read, the
     mesh files it names loading on another (`AssetSource.prefetch_meshes`, confined to the scene's
     folder as the render is) and the kernel sources its programs need expanded on a third
-    (worker/program_prebuild.py: `warm_sources`). A scene that fails validation only wasted them."""
+    (worker/device_preload.py: `warm_kernel_sources`). A scene that fails validation only wasted them."""
 
     def __init__(self) -> None:
+        # (its threads import nothing of clfarm's: worker/device_preload.py's docstring)
         from worker.device_preload import DevicePreload
 
         self.device_preload = DevicePreload()
@@ -904,14 +905,9 @@ class _InProcessHeadStart:
         kind = integrator.get("type") if isinstance(integrator, dict) else None
         import threading
 
-        threading.Thread(target=self._warm_sources, args=(str(kind),), daemon=True, name="clfarm-kernel-sources").start()
+        from worker.device_preload import warm_kernel_sources
 
-    @staticmethod
-    def _warm_sources(kind: str) -> None:
-        from worker.program_prebuild import warm_sources
-
-        warm_sources(kind)
-        startup_timeline.mark("kernel sources expanded")
+        threading.Thread(target=warm_kernel_sources, args=(str(kind),), daemon=True, name="clfarm-kernel-sources").start()
 
 
 class _ImageWriterImport:

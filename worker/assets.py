@@ -99,12 +99,14 @@ class AssetSource:
         todo = [k for k in dict.fromkeys(keys) if k not in self._meshes]
         if not todo:
             return
+        # imported here, by the caller: a thread importing while the main thread imports the worker's
+        # modules can be handed a partially initialised module (worker/device_preload.py's docstring)
+        from service.scene.meshfile import load_mesh
+
         futures: dict[MeshKey, Future[MeshData]] = {k: Future() for k in todo}
         self._meshes.update(futures)
 
         def load_all() -> None:
-            from service.scene.meshfile import load_mesh
-
             for (file, asset, fmt), future in futures.items():
                 if not future.set_running_or_notify_cancel():
                     continue

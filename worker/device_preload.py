@@ -11,16 +11,25 @@ opened the device before, so a scene that fails validation still reports that fi
 
 The thread is not a daemon: an interpreter that exits early (bad input) waits for PoCL's build
 rather than tearing the process down under it.
+
+The threads of the head start import nothing of clfarm's: what they use is imported here, by the
+main thread, before they start. Two threads importing parts of one module graph at once can each
+hold a module the other waits for; Python then hands one of them a partially initialised module
+(an ImportError, seen when a thread imported worker.program_prebuild while the main thread
+imported worker.render). Only pyopencl, which nothing of the main thread's imports at module
+level, is imported on `THREAD`.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import threading
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    from .device import Device
+import kernels
+from service.startup_timeline import mark
+
+from .device import Device, default_device
+from .program_binaries import ProgramBinaries
 
 THREAD = "clfarm-device-open"
 
@@ -58,11 +67,6 @@ class DevicePreload:
         self._thread.start()
 
     def _open(self) -> None:
-        from service.startup_timeline import mark
-
-        from .device import default_device
-        from .program_binaries import ProgramBinaries
-
         try:
             # a copy: the process-wide device (what a test's later renders use) keeps building from source
             device = dataclasses.replace(default_device(), binaries=ProgramBinaries.beside_pocl_cache())
@@ -85,3 +89,19 @@ class DevicePreload:
             raise self._error
         assert self._device is not None
         return self._device
+
+
+def warm_kernel_sources(integrator_type: str) -> None:
+    """Expand the program texts that worker/program_prebuild.py asks for ahead of it
+    (`kernels.source` keeps each file's expansion: ~40 ms of reading ~60 files and their includes
+    for the path tracer's, the GIL held), for a scene of this integrator type: ``render
+    --in-process`` runs it on a thread while the scene validates (service/cli.py), so that the
+    prebuild after compile_scene only prepends the preludes and finds the programs built. It
+    imports nothing (see the module's docstring)."""
+    try:
+        kernels.source("film/splat.cl")
+        if integrator_type == "path":
+            kernels.source("integrators/path.cl")
+    except Exception:  # (the renderer's own build reports it)
+        pass
+    mark("kernel sources expanded")

@@ -39,22 +39,3 @@ def prebuild(device: Device, scene: Scene, cs: CompiledScene) -> None:
             mark("programs: path tracer's built")
     except Exception:  # (the renderer's own build of the program reports it)
         pass
-
-
-def warm_sources(integrator_type: str) -> None:
-    """Expand the program texts `prebuild` asks for ahead of it (`kernels.source` keeps each
-    file's expansion: ~40 ms of reading ~60 files and their includes for the path tracer's, on
-    the thread that holds the GIL), for a scene of this integrator type. ``render --in-process``
-    runs it on a thread while the scene validates (service/cli.py), so that `prebuild` only
-    prepends the preludes and finds the programs built (worker/program_binaries.py's preload)."""
-    import kernels
-
-    try:
-        kernels.source("film/splat.cl")
-        if integrator_type == "path":
-            from .integrators.path import default_lanes
-
-            default_lanes()
-            kernels.source("integrators/path.cl")
-    except Exception:  # (the renderer's own build reports it)
-        pass
