@@ -895,7 +895,8 @@ class _InProcessHeadStart:
         self.device_preload = DevicePreload()
         self.assets: AssetSource | None = None
 
-    def prefetch_meshes(self, data, folder: Path, allow_outside: bool) -> None:
+    def begin_with(self, data, folder: Path, allow_outside: bool) -> None:
+        """Start on the scene document ``data`` (not validated yet) of a scene file in ``folder``."""
         from worker.assets import AssetSource, mesh_files_of_document
 
         self.assets = assets = AssetSource(base_dir=folder, confine=not allow_outside)
@@ -992,14 +993,14 @@ def _render(
     from .scene.frame_document import frame_document
     from .scene_files import apply_overrides, check_named_files, load_scene_file
 
-    # the device opens and the last render's programs build from here, while the scene is read and checked
-    head_start = _InProcessHeadStart() if in_process else None
     data = apply_overrides(load_scene_file(scene), spp)
+    startup_timeline.mark("scene file read")
+    # the device opens and the last render's programs build from here, while the scene is checked
+    head_start = _InProcessHeadStart() if in_process else None
     data = frame_document(data, frame, settings.limits)  # frame K as a still scene; every path below renders stills
     if head_start is not None:
-        head_start.prefetch_meshes(data, scene.parent, allow_outside)
+        head_start.begin_with(data, scene.parent, allow_outside)
     # A bad scene, or a file it names that is missing or outside its folder, fails here, before any farm starts.
-    startup_timeline.mark("scene file read")
     validated = validate_scene(data, settings.limits)
     startup_timeline.mark("scene validated")
     check_named_files(validated, scene.parent, allow_outside=allow_outside)

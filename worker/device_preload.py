@@ -4,7 +4,7 @@ Opening the device (importing pyopencl, PoCL's platform and context) and buildin
 last render used from their stored binaries (worker/program_binaries.py: `ProgramBinaries.preload`)
 take ~0.1-0.3 s, most of it in PoCL with the GIL released. Run on the main thread, after the
 scene's validation and the worker's imports, all of it was on the start-up's critical path; on
-this thread (`DevicePreload`, started as the command begins: service/cli.py) it runs while the
+this thread (`DevicePreload`, started once the scene file is read: service/cli.py) it runs while the
 main thread validates the scene, imports the worker and loads the meshes, and `device()` hands
 over what it made. Errors (no OpenCL platform) are raised by `device()`, where the main thread
 opened the device before, so a scene that fails validation still reports that first.
