@@ -1,9 +1,9 @@
-"""The device of `clfarm render --in-process` opened on a thread of its own, from the command's start.
+"""The device of `clfarm render --in-process` opened on a thread of its own, before the scene is validated.
 
-Opening the device (importing pyopencl, PoCL's platform and context) and building the programs the
-last render used from their stored binaries (worker/program_binaries.py: `ProgramBinaries.preload`)
-take ~0.1-0.3 s, most of it in PoCL with the GIL released. Run on the main thread, after the
-scene's validation and the worker's imports, all of it was on the start-up's critical path; on
+Opening the device (importing pyopencl, PoCL's platform and context: ~0.06 s, the GIL held) and
+building the programs the last render used from their stored binaries (worker/program_binaries.py:
+`ProgramBinaries.preload`: ~0.05-0.2 s in PoCL, the GIL released) came after the scene's validation
+and the worker's imports, the builds waited for after the scene buffers; on
 this thread (`DevicePreload`, started once the scene file is read: service/cli.py) it runs while the
 main thread validates the scene, imports the worker and loads the meshes, and `device()` hands
 over what it made. Errors (no OpenCL platform) are raised by `device()`, where the main thread
