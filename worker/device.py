@@ -123,10 +123,17 @@ _default: Device | None = None
 _default_lock = threading.Lock()
 
 
+def import_opencl(settings: Settings | None = None):
+    """pyopencl, imported after ``POCL_CACHE_DIR`` is set (what `open_device` does first)."""
+    _prepare_environment(settings or get_settings())
+    import pyopencl as cl
+
+    return cl
+
+
 def open_device(settings: Settings | None = None) -> Device:
     settings = settings or get_settings()
-    _prepare_environment(settings)
-    import pyopencl as cl
+    cl = import_opencl(settings)
 
     platforms = cl.get_platforms()
     wanted = settings.opencl_platform.lower()

@@ -16,8 +16,9 @@ The threads of the head start import nothing of clfarm's: what they use is impor
 main thread, before they start. Two threads importing parts of one module graph at once can each
 hold a module the other waits for; Python then hands one of them a partially initialised module
 (an ImportError, seen when a thread imported worker.program_prebuild while the main thread
-imported worker.render). Only pyopencl, which nothing of the main thread's imports at module
-level, is imported on `THREAD`.
+imported worker.render). pyopencl is imported before the thread starts too (`import_opencl`:
+~0.04 s that the main thread paid after the worker's imports before): the thread then holds the
+GIL only for PoCL's platform and context, and the builds let it go.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ import threading
 import kernels
 from service.startup_timeline import mark
 
-from .device import Device, default_device
+from .device import Device, default_device, import_opencl
 from .program_binaries import ProgramBinaries
 
 THREAD = "clfarm-device-open"
@@ -60,6 +61,7 @@ class DevicePreload:
     """`default_device()` with a `ProgramBinaries` store beside PoCL's cache, made on `THREAD`."""
 
     def __init__(self) -> None:
+        import_opencl()
         self._device: Device | None = None
         self._error: BaseException | None = None
         self._opened = threading.Event()  # set once the device is made, or its error caught
