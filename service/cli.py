@@ -29,6 +29,9 @@ scene's field-naming messages are printed); 3 the farm cannot be reached (or
 
 import os
 
+# (with CLFARM_TIMELINE=1 its import is the timeline's first mark: service/startup_timeline.py)
+from . import startup_timeline  # isort: split
+
 # numpy's BLAS would start a thread per core that spins while the render's PoCL threads work
 # (~3.5 % of an in-process render's CPU samples); the CLI does no large linear algebra. Set before
 # anything imports numpy; a user's own OPENBLAS_NUM_THREADS wins.
@@ -38,13 +41,13 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from . import startup_gc  # isort: split
 
 import contextlib
-import dataclasses
 import json
 import signal
 import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich.console import Console
@@ -55,6 +58,10 @@ from .cli_denoise import denoise as denoise_command
 from .logging_setup import configure_logging
 from .settings import Settings, without_password
 
+if TYPE_CHECKING:
+    from worker.assets import AssetSource
+
+startup_timeline.mark("cli: imports done")
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="clfarm: a distributed OpenCL render farm.")
 console = Console(stderr=True)
 out = Console()
@@ -90,6 +97,7 @@ def _global(
     """Flags override the CLFARM_* environment variables (one Settings class)."""
     overrides = {k: v for k, v in {"url": url, "redis_url": redis_url, "token": token, "data": data}.items() if v is not None}
     ctx.obj = Settings(**overrides)
+    startup_timeline.mark("settings read")
 
 
 def _settings(ctx: typer.Context, **more) -> Settings:
@@ -819,16 +827,17 @@ def up(
 
 
 # -- render -----------------------------------------------------------------------------
-def _render_in_process(settings: Settings, scene_path: Path, scene, output: Path, preview: Path | None, allow_outside: bool) -> None:
-    """``scene``: the validated Scene, its named files checked (`_render`)."""
-    from worker.assets import AssetSource, mesh_files
+def _render_in_process(settings: Settings, scene, output: Path, preview: Path | None, head_start) -> None:
+    """``scene``: the validated Scene, its named files checked; ``head_start``: the `_InProcessHeadStart`
+    that `_render` started before validating it."""
+    from worker.assets import mesh_files
 
-    # the mesh files load on a thread of their own while the worker's modules import and the device opens
-    assets = AssetSource(base_dir=scene_path.parent, confine=not allow_outside)
+    assets = head_start.assets
+    assert assets is not None  # (_render read the document first)
+    # the guessed meshes the scene names load on (more start only now: a guess missed them), others are let go
+    assets.keep_prefetched(mesh_files(scene))
     assets.prefetch_meshes(mesh_files(scene))
     from worker.bvh_sharing import DirectoryBvhShare
-    from worker.device import default_device
-    from worker.program_binaries import ProgramBinaries
     from worker.render import render_frame
 
     from . import __version__
@@ -837,6 +846,7 @@ def _render_in_process(settings: Settings, scene_path: Path, scene, output: Path
     from .output_files import OutputPathError
     from .scene import tile_grid
 
+    startup_timeline.mark("worker imported")
     total = len(tile_grid(scene.film))
     with Progress(
         TextColumn("[bold]rendering"), BarColumn(), MofNCompleteColumn(), TextColumn("tiles"), TimeElapsedColumn(), console=console
@@ -844,24 +854,61 @@ def _render_in_process(settings: Settings, scene_path: Path, scene, output: Path
         task = bar.add_task("render", total=total)
         # Rendering the same geometry again (a new camera, more samples) reuses its BVH (docs/prepared-scenes.md).
         share = DirectoryBvhShare(settings.prepared_cache_dir, settings.prepared_cache_bytes) if settings.share_prepared else None
-        # the process's device, its programs loaded from their binaries where stored (worker/program_binaries.py);
-        # a copy: the process-wide device (what a test's later renders use) keeps building from source
-        device = dataclasses.replace(default_device(), binaries=ProgramBinaries.beside_pocl_cache())
+        # the process's device, its programs loaded from their binaries where stored (worker/program_binaries.py),
+        # opened on a thread since the command began (worker/device_preload.py)
+        device = head_start.device_preload.device()
+        startup_timeline.mark("device open")
         writer = _ImageWriterImport()
 
         def progress(done: int, n: int) -> None:
+            if done in (1, n):
+                startup_timeline.mark(f"tile {done}/{n} added")
             bar.update(task, completed=done, total=n)
             writer.start()
 
         image, seconds = render_frame(scene, assets, device=device, progress=progress, bvh_share=share)
+        device.binaries.remember_used()  # what the next render preloads
+        startup_timeline.mark("frame assembled")
     try:  # (both checked before the render: what fails here is the disk itself, e.g. full)
         write_frame(output, image, scene, seconds, __version__)  # with film.denoise, the denoised layer too
         if preview:
             write_png(preview, image)
+        startup_timeline.mark("image written")
     except OSError as e:
         raise OutputPathError(f"the rendered image could not be written ({e.strerror or e})") from None
     console.print(f"wrote {output} in {seconds:.2f} s")
     _exit_at_once.armed = True
+
+
+class _InProcessHeadStart:
+    """What ``render --in-process`` starts before the scene is validated (~0.1 s of schema build and
+    checks on the main thread, the worker's imports after it): the device and the last render's
+    programs on a thread (worker/device_preload.py), and, once the scene document is read, the
+    mesh files it names loading on another (`AssetSource.prefetch_meshes`, confined to the scene's
+    folder as the render is) and the kernel sources its programs need expanded on a third
+    (worker/device_preload.py: `warm_kernel_sources`). A scene that fails validation only wasted them."""
+
+    def __init__(self) -> None:
+        # (its threads import nothing of clfarm's: worker/device_preload.py's docstring)
+        from worker.device_preload import DevicePreload
+
+        self.device_preload = DevicePreload()
+        self.assets: AssetSource | None = None
+
+    def begin_with(self, data, folder: Path, allow_outside: bool) -> None:
+        """Start on the scene document ``data`` (not validated yet) of a scene file in ``folder``."""
+        from worker.assets import AssetSource, mesh_files_of_document
+
+        self.assets = assets = AssetSource(base_dir=folder, confine=not allow_outside)
+        assets.prefetch_meshes(mesh_files_of_document(data))
+        startup_timeline.mark("mesh prefetch started")
+        integrator = data.get("integrator") if isinstance(data, dict) else None
+        kind = integrator.get("type") if isinstance(integrator, dict) else None
+        import threading
+
+        from worker.device_preload import warm_kernel_sources
+
+        threading.Thread(target=warm_kernel_sources, args=(str(kind),), daemon=True, name="clfarm-kernel-sources").start()
 
 
 class _ImageWriterImport:
@@ -947,16 +994,22 @@ def _render(
     from .scene_files import apply_overrides, check_named_files, load_scene_file
 
     data = apply_overrides(load_scene_file(scene), spp)
+    startup_timeline.mark("scene file read")
+    # the device opens and the last render's programs build from here, while the scene is checked
+    head_start = _InProcessHeadStart() if in_process else None
     data = frame_document(data, frame, settings.limits)  # frame K as a still scene; every path below renders stills
+    if head_start is not None:
+        head_start.begin_with(data, scene.parent, allow_outside)
     # A bad scene, or a file it names that is missing or outside its folder, fails here, before any farm starts.
     validated = validate_scene(data, settings.limits)
+    startup_timeline.mark("scene validated")
     check_named_files(validated, scene.parent, allow_outside=allow_outside)
     # and the files it writes, before a render that could take minutes is lost at its end
     check_writable("-o", output)
     if preview:
         check_writable("--preview", preview)
     if in_process:
-        _render_in_process(settings, scene, validated, output, preview, allow_outside)
+        _render_in_process(settings, validated, output, preview, head_start)
         return
     if settings.url:
         raise typer.Exit(_render_on_farm(settings, settings.url, scene, data, output, preview, allow_outside))
@@ -1007,6 +1060,7 @@ class _ExitAtOnce:
             signal.signal(signal.SIGINT, signal.SIG_IGN)  # (a second Ctrl-C does not interrupt the clean-up)
             abandon_unfinished()
             code = EXIT_INTERRUPTED
+        startup_timeline.report()
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(code if isinstance(code, int) else 0 if code is None else 1)

@@ -26,6 +26,8 @@ from concurrent.futures import Future
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from service.startup_timeline import mark
+
 if TYPE_CHECKING:
     from service.scene.meshfile import MeshData
 
@@ -97,21 +99,55 @@ class AssetSource:
         todo = [k for k in dict.fromkeys(keys) if k not in self._meshes]
         if not todo:
             return
+        # imported here, by the caller: a thread importing while the main thread imports the worker's
+        # modules can be handed a partially initialised module (worker/device_preload.py's docstring)
+        from service.scene.meshfile import load_mesh
+
         futures: dict[MeshKey, Future[MeshData]] = {k: Future() for k in todo}
         self._meshes.update(futures)
 
         def load_all() -> None:
-            from service.scene.meshfile import load_mesh
-
             for (file, asset, fmt), future in futures.items():
                 if not future.set_running_or_notify_cancel():
                     continue
                 try:
                     future.set_result(load_mesh(self.source_bytes(file, asset), fmt))
+                    mark(f"mesh {file or asset} loaded")
                 except BaseException as e:  # handed to `mesh`'s caller, raised there
                     future.set_exception(e)
 
         threading.Thread(target=load_all, daemon=True, name="clfarm-mesh-prefetch").start()
+
+    def keep_prefetched(self, keys: Iterable[MeshKey]) -> None:
+        """Let go of the prefetched meshes whose keys are not in ``keys`` (a load not started yet
+        is not started): what `mesh_files_of_document` guessed and the validated scene does not name."""
+        wanted = set(keys)
+        for key in [k for k in self._meshes if k not in wanted]:
+            self._meshes.pop(key).cancel()
+
+
+def mesh_files_of_document(data) -> list[MeshKey]:
+    """`mesh_files` of a scene document not validated yet (``json.loads``' dicts and lists): what
+    ``render --in-process`` starts loading while the scene validates. A guess, made the way the
+    Mesh model makes them: `AssetSource.keep_prefetched` then keeps only what `mesh_files` of the
+    validated scene names (anything odd here is left out, not raised)."""
+    from service.scene.types import external_format
+
+    keys: list[MeshKey] = []
+    shapes = data.get("shapes") if isinstance(data, dict) else None
+    for shape in shapes if isinstance(shapes, list) else ():
+        if not isinstance(shape, dict) or shape.get("type") != "mesh" or shape.get("vertices") is not None:
+            continue
+        file, asset, fmt = shape.get("file"), shape.get("asset"), shape.get("format")
+        if not all(v is None or isinstance(v, str) for v in (file, asset, fmt)) or (file is None) == (asset is None):
+            continue
+        try:
+            fmt = external_format(file, asset, fmt, ("obj", "ply"))
+        except ValueError:
+            continue
+        if fmt in ("obj", "ply"):
+            keys.append((file, asset, fmt))
+    return keys
 
 
 def mesh_files(scene) -> list[MeshKey]:
