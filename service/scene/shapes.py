@@ -40,6 +40,7 @@ become are counted from these inputs before any is made, against ``max_triangles
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Annotated, Literal, NamedTuple
 
 import numpy as np
@@ -87,6 +88,17 @@ class ShapeBase(ContractModel):
             raise ValueError("emission_texture: multiplies emission, which is not given")
         return self
 
+
+
+def first_out_of_range(faces: Sequence[Sequence[int]], n: int) -> tuple[int, int] | None:
+    """(face, corner) of the first index outside [0, n), or None. JSON allows any integer: one past
+    int64 (2**64) is out of range too, clipped before numpy sees it (np.asarray raised OverflowError: a 500)."""
+    try:
+        idx = np.asarray(faces, dtype=np.int64)
+    except OverflowError:
+        idx = np.asarray([[min(max(v, -1), n) for v in face] for face in faces], dtype=np.int64)
+    bad = np.nonzero((idx < 0) | (idx >= n))
+    return (int(bad[0][0]), int(bad[1][0])) if bad[0].size else None
 
 class Mesh(ShapeBase):
     type: Literal["mesh"] = Field(default="mesh", description="`mesh`: triangles, inline or from an OBJ or PLY file")
@@ -149,14 +161,14 @@ class Mesh(ShapeBase):
                 raise ValueError("vertices: a mesh needs at least 3 vertices")
             if len(self.vertices) > limits.max_inline_vertices:
                 raise ValueError(f"vertices: {len(self.vertices)} exceeds the limit max_inline_vertices={limits.max_inline_vertices}")
+            n = len(self.vertices)
             for name, faces in (("indices", self.indices), ("quads", self.quads), ("creases", self.creases)):
                 if not faces:
                     continue
-                idx = np.asarray(faces, dtype=np.int64)
-                bad = np.nonzero((idx < 0) | (idx >= len(self.vertices)))
-                if bad[0].size:
-                    t, c = int(bad[0][0]), int(bad[1][0])
-                    raise ValueError(f"{name}[{t}][{c}]: {int(idx[t, c])} is out of range (the mesh has {len(self.vertices)} vertices)")
+                bad = first_out_of_range(faces, n)
+                if bad is not None:
+                    t, c = bad
+                    raise ValueError(f"{name}[{t}][{c}]: {faces[t][c]} is out of range (the mesh has {n} vertices)")
             if self.subdivide:
                 self._check_subdivision(limits.max_triangles)
             if self.normals is not None and len(self.normals) != len(self.vertices):
@@ -393,11 +405,10 @@ class BezierPatches(SmoothShape):
                 raise ValueError("patch_indices: give at least one patch")
             if len(self.vertices or ()) > limit or 16 * len(self.patch_indices) > limit:
                 raise ValueError(f"vertices: the control points exceed the limit max_inline_vertices={limit}")
-            idx = np.asarray(self.patch_indices, np.int64)
-            bad = np.nonzero((idx < 0) | (idx >= len(self.vertices or ())))
-            if bad[0].size:
-                t, c = int(bad[0][0]), int(bad[1][0])
-                raise ValueError(f"patch_indices[{t}][{c}]: {int(idx[t, c])} is out of range ({len(self.vertices or ())} vertices)")
+            bad = first_out_of_range(self.patch_indices, len(self.vertices or ()))
+            if bad is not None:
+                t, c = bad
+                raise ValueError(f"patch_indices[{t}][{c}]: {self.patch_indices[t][c]} is out of range ({len(self.vertices or ())} vertices)")
         return self
 
     def nets(self) -> np.ndarray:
