@@ -6480,6 +6480,7 @@ components:
         rr_depth:
           default: 5
           description: segments before Russian roulette starts
+          maximum: 2147483647
           minimum: 1
           title: Rr Depth
           type: integer
@@ -6733,6 +6734,7 @@ components:
         rr_depth:
           default: 3
           description: photon path segments (the emitted ray is the first) before Russian roulette
+          maximum: 2147483647
           minimum: 1
           title: Rr Depth
           type: integer

@@ -53,7 +53,7 @@ class PathIntegrator(IntegratorBase):
         default="sobol", description="Owen-scrambled Sobol' (low discrepancy) or independent random numbers"
     )
     max_depth: int = Field(default=8, ge=1, description="path segments, camera ray included")
-    rr_depth: int = Field(default=5, ge=1, description="segments before Russian roulette starts")
+    rr_depth: int = Field(default=5, ge=1, le=2**31 - 1, description="segments before Russian roulette starts")
     noise_threshold: float | None = Field(
         default=None,
         gt=0.0,
@@ -92,7 +92,9 @@ class PhotonIntegrator(IntegratorBase):
     radius: float | None = Field(default=None, gt=0.0, description="initial maximum gather radius (world units)")
     nearest: int = Field(default=50, ge=1, le=64, description="photons in the density estimate (at most)")
     max_depth: int = Field(default=8, ge=1, description="bounces of photons and of camera paths through specular surfaces")
-    rr_depth: int = Field(default=3, ge=1, description="photon path segments (the emitted ray is the first) before Russian roulette")
+    rr_depth: int = Field(
+        default=3, ge=1, le=2**31 - 1, description="photon path segments (the emitted ray is the first) before Russian roulette"
+    )
     direct_lighting: Literal["nee", "photons"] = Field(
         default="nee",
         description="direct light by next-event estimation (photons then carry indirect and caustic light only), "
