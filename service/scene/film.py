@@ -27,27 +27,32 @@ from .limits import limits_of
 from .types import ContractModel
 
 
+# A filter size below a thousandth of a pixel filters nothing; and one of 1e-300 (allowed by "> 0") squared to 0
+# in the filters' constants (ZeroDivisionError in every tile's film, and in bdpt's light image).
+MIN_FILTER_SIZE = 1e-3
+
+
 class BoxFilter(ContractModel):
     type: Literal["box"] = Field(default="box", description="`box`: weight 1 within the radius")
     radius: float = Field(
-        default=0.5, gt=0.0, le=16.0, description="half-width in pixels (0.5: a sample counts for the pixel it falls in only)"
+        default=0.5, ge=MIN_FILTER_SIZE, le=16.0, description="half-width in pixels (0.5: a sample counts for the pixel it falls in only)"
     )
 
 
 class TentFilter(ContractModel):
     type: Literal["tent"] = Field(default="tent", description="`tent`: weight falling linearly from 1 at the sample to 0 at the radius")
-    radius: float = Field(default=1.0, gt=0.0, le=16.0, description="half-width in pixels")
+    radius: float = Field(default=1.0, ge=MIN_FILTER_SIZE, le=16.0, description="half-width in pixels")
 
 
 class GaussianFilter(ContractModel):
     type: Literal["gaussian"] = Field(default="gaussian", description="`gaussian`: a Gaussian shifted down to reach 0 at the radius")
-    sigma: float = Field(default=0.5, gt=0.0, le=16.0, description="standard deviation in pixels")
-    radius: float = Field(default=2.0, gt=0.0, le=16.0, description="half-width in pixels, where the Gaussian is cut off")
+    sigma: float = Field(default=0.5, ge=MIN_FILTER_SIZE, le=16.0, description="standard deviation in pixels")
+    radius: float = Field(default=2.0, ge=MIN_FILTER_SIZE, le=16.0, description="half-width in pixels, where the Gaussian is cut off")
 
 
 class MitchellFilter(ContractModel):
     type: Literal["mitchell"] = Field(default="mitchell", description="`mitchell`: the Mitchell-Netravali cubic (negative lobes)")
-    radius: float = Field(default=2.0, gt=0.0, le=16.0, description="half-width in pixels: the cubic's [-2, 2] is stretched onto it")
+    radius: float = Field(default=2.0, ge=MIN_FILTER_SIZE, le=16.0, description="half-width in pixels: the cubic's [-2, 2] is stretched onto it")
     b: float = Field(default=1.0 / 3.0, ge=0.0, le=1.0, description="Mitchell-Netravali B")
     c: float = Field(default=1.0 / 3.0, ge=0.0, le=1.0, description="Mitchell-Netravali C")
 
