@@ -4328,8 +4328,8 @@ components:
         radius:
           default: 0.5
           description: 'half-width in pixels (0.5: a sample counts for the pixel it falls in only)'
-          exclusiveMinimum: 0.0
           maximum: 16.0
+          minimum: 0.001
           title: Radius
           type: number
       title: BoxFilter
@@ -5651,15 +5651,15 @@ components:
         sigma:
           default: 0.5
           description: standard deviation in pixels
-          exclusiveMinimum: 0.0
           maximum: 16.0
+          minimum: 0.001
           title: Sigma
           type: number
         radius:
           default: 2.0
           description: half-width in pixels, where the Gaussian is cut off
-          exclusiveMinimum: 0.0
           maximum: 16.0
+          minimum: 0.001
           title: Radius
           type: number
       title: GaussianFilter
@@ -6421,8 +6421,8 @@ components:
         radius:
           default: 2.0
           description: 'half-width in pixels: the cubic''s [-2, 2] is stretched onto it'
-          exclusiveMinimum: 0.0
           maximum: 16.0
+          minimum: 0.001
           title: Radius
           type: number
         b:
@@ -6712,7 +6712,7 @@ components:
           type: number
         radius:
           anyOf:
-          - exclusiveMinimum: 0.0
+          - minimum: 1.0e-30
             type: number
           - type: 'null'
           default: null
@@ -8377,8 +8377,8 @@ components:
         radius:
           default: 1.0
           description: half-width in pixels
-          exclusiveMinimum: 0.0
           maximum: 16.0
+          minimum: 0.001
           title: Radius
           type: number
       title: TentFilter

@@ -3,7 +3,10 @@ real HTTP (never a 500 or a dropped connection), and nothing is queued for a wor
 
 from __future__ import annotations
 
+import json
+
 import httpx
+import numpy as np
 import pytest
 from farm_fixtures import api_farm, tiny_scene  # noqa: F401
 
@@ -48,3 +51,37 @@ def test_integers_past_int64_or_int32_are_422_naming_the_field(http, edit, field
     assert r.status_code == 422, r.text
     assert any(e.startswith(field) for e in r.json()["errors"]), r.json()["errors"]
     assert jobs_total(http) == before
+
+
+CURVE = {"type": "curve", "control_points": [[0, 0, 0], [0, 0.3, 0], [0, 0.6, 0], [0, 1, 0]], "width": 0.02}
+
+
+@pytest.mark.parametrize(
+    "edit, field",
+    [
+        # "> 0" let these through; they underflowed to 0 (or overflowed to inf) in the worker and every tile failed
+        (lambda s: s["film"].update(filter={"type": "gaussian", "sigma": 1e-300}), "film.filter.sigma: must be >= 0.001"),
+        (lambda s: s["film"].update(filter={"type": "box", "radius": 1e-300}), "film.filter.radius: must be >= 0.001"),
+        (lambda s: s.update(integrator={"type": "photon", "photons": 1000, "radius": 1e-300}), "integrator.radius: must be >= 1e-30"),
+        (lambda s: s["shapes"].append({**CURVE, "width": 1e300}), "shapes[3].width: 1e+300 is beyond the limit max_coordinate"),
+    ],
+)
+def test_sizes_that_vanish_or_overflow_in_the_worker_are_422(http, edit, field):
+    scene = tiny_scene()
+    edit(scene)
+    r = http.post("/v1/jobs", json=scene)
+    assert r.status_code == 422, r.text
+    assert any(e.startswith(field) for e in r.json()["errors"]), r.json()["errors"]
+
+
+def test_the_smallest_sizes_allowed_still_render(tmp_path):
+    """The bounds' own values are accepted and render to finite pixels in-process (the same code as a worker)."""
+    from service.scene import Limits, validate_scene
+    from worker.assets import AssetSource
+    from worker.render import render_frame
+
+    scene = tiny_scene(width=8, height=8, tile=8, spp=1)
+    scene["film"]["filter"] = {"type": "gaussian", "sigma": 1e-3, "radius": 1e-3}
+    scene["shapes"].append({**CURVE, "width": 1e-30})
+    image, _ = render_frame(validate_scene(json.dumps(scene), Limits()), AssetSource(base_dir=tmp_path))
+    assert np.isfinite(image.rgba).all()

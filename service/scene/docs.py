@@ -68,6 +68,7 @@ FIELD_LIMITS: dict[str, tuple[str, ...]] = {
     "Terrain.points": ("max_inline_vertices", "max_triangles", "max_coordinate"),
     "Sphere.center": ("max_coordinate",),
     "Sphere.radius": ("max_coordinate",),
+    "Curve.width": ("max_coordinate",),
     "Camera.eye": ("max_coordinate",),
     "Camera.target": ("max_coordinate",),
     "PointLight.position": ("max_coordinate",),

@@ -492,6 +492,9 @@ class Curve(SmoothShape):
     def _check(self, info: ValidationInfo) -> Curve:
         n, p = len(self.control_points), self.degree
         limit = limits_of(info).max_inline_vertices
+        bound = limits_of(info).max_coordinate
+        if self.width > bound:  # (1e300 made the tube's vertices inf: the BVH build refused them, every tile failed)
+            raise ValueError(f"width: {self.width:g} is beyond the limit max_coordinate={bound} (world units)")
         if n > limit:
             raise ValueError(f"control_points: {n} points exceed the limit max_inline_vertices={limit}")
         if self.basis == "bezier" and (n - 1) % p:
