@@ -24,6 +24,14 @@ def load_scene_file(path: Path) -> dict:
         from .scene import SceneError
 
         raise SceneError([f"scene is not valid JSON: {e.msg} at line {e.lineno} column {e.colno}"]) from None
+    except UnicodeDecodeError as e:  # (a traceback, exit 1, before)
+        from .scene import SceneError
+
+        raise SceneError([f"scene is not UTF-8 text (byte {e.start}: {e.reason})"]) from None
+    except ValueError as e:  # an integer of more than 4300 digits (Python's int_max_str_digits): a traceback before
+        from .scene import SceneError
+
+        raise SceneError([f"scene is not valid JSON: {e}"]) from None
 
 
 def apply_overrides(data: dict, spp: int | None = None) -> dict:

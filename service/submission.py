@@ -195,7 +195,7 @@ class Submission:
 
         try:
             doc = json.loads(text)
-        except (json.JSONDecodeError, RecursionError):
+        except (ValueError, RecursionError):  # (JSONDecodeError, or an integer of more than 4300 digits)
             return text, [], may_use  # not JSON: validate_scene says so
         if not is_import(doc):
             return text, [], may_use

@@ -85,3 +85,32 @@ def test_the_smallest_sizes_allowed_still_render(tmp_path):
     scene["shapes"].append({**CURVE, "width": 1e-30})
     image, _ = render_frame(validate_scene(json.dumps(scene), Limits()), AssetSource(base_dir=tmp_path))
     assert np.isfinite(image.rgba).all()
+
+
+@pytest.mark.parametrize("import_request", [False, True], ids=["scene", "import-request"])
+def test_an_integer_of_thousands_of_digits_is_422_not_500(http, import_request):
+    """Python's json refuses integers past 4300 digits with a plain ValueError (it was a 500 and a reset connection)."""
+    text = json.dumps(tiny_scene()).replace('"spp": 8', '"spp": ' + "9" * 5000)
+    if import_request:  # a body that mentions "import" is first read as an import request
+        text = text[:-1] + ', "import": 1}'
+    r = http.post("/v1/jobs", content=text, headers={"content-type": "application/json"})
+    assert r.status_code == 422, r.text
+    assert any(e.startswith("scene is not valid JSON:") and "4300 digits" in e for e in r.json()["errors"]), r.json()
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        (json.dumps({"name": "x"}).replace('"x"', "9" * 5000).encode(), "scene is not valid JSON"),
+        ('{"name": "t\xe9"}'.encode("latin-1"), "scene is not UTF-8 text (byte 11"),
+    ],
+    ids=["huge-integer", "latin-1"],
+)
+def test_a_scene_file_json_cannot_read_is_exit_2_naming_it(tmp_path, content, message):
+    from inprocess_cli import clfarm_in_process
+
+    scene = tmp_path / "scene.json"
+    scene.write_bytes(content)
+    result = clfarm_in_process("render", scene, "-o", tmp_path / "out.exr", "--in-process")
+    assert result.exit_code == 2, result.stdout
+    assert message in " ".join(result.output.split()), result.output

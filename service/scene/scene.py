@@ -321,6 +321,8 @@ def validate_scene(data: Any, limits: Limits = DEFAULT_LIMITS) -> Scene:
             raise SceneError([f"scene is not valid JSON: {e.msg} at line {e.lineno} column {e.colno}"]) from None
         except RecursionError:
             raise SceneError([depth_message(limits.max_json_depth)]) from None
+        except ValueError as e:  # an integer of more than 4300 digits (Python's int_max_str_digits): was a 500
+            raise SceneError([f"scene is not valid JSON: {e}"]) from None
     else:
         try:
             text = json.dumps(data)
