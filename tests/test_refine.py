@@ -86,7 +86,14 @@ def test_refine_on_the_farm_with_a_worker_killed_mid_refine(farm_factory, tmp_pa
 
 @pytest.mark.parametrize(
     ("body", "field"),
-    [({"add_spp": 0}, "add_spp"), ({"add_spp": "x"}, "add_spp"), ({}, "add_spp"), ({"add_spp": 4, "spp": 1}, "spp")],
+    [
+        ({"add_spp": 0}, "add_spp"),
+        ({"add_spp": "x"}, "add_spp"),
+        ({"add_spp": "4"}, "add_spp"),  # (a numeric string and a bool were taken as numbers)
+        ({"add_spp": True}, "add_spp"),
+        ({}, "add_spp"),
+        ({"add_spp": 4, "spp": 1}, "spp"),
+    ],
 )
 def test_refine_validation_names_the_field(api_farm, body, field):  # noqa: F811
     jid = api_farm.client.submit(tiny_scene(16, 16, 16, spp=2, name="v"))["id"]

@@ -9,7 +9,7 @@ not done, or its integrator cannot refine (photon mapping, adaptive sampling).
 from __future__ import annotations
 
 from fastapi import APIRouter, Depends
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, StrictInt
 
 from ... import refine
 from ...jobs import Job
@@ -23,7 +23,8 @@ router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(requi
 class RefineRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    add_spp: int = Field(ge=1, description="samples per pixel to add: the job renders samples [spp, spp + add_spp) of every pixel")
+    # strict: "4" and true were taken as 4 and 1 (JobPatch's priority is strict too)
+    add_spp: StrictInt = Field(ge=1, description="samples per pixel to add: the job renders samples [spp, spp + add_spp) of every pixel")
 
 
 @router.post("/{job_id}/refine", status_code=202, response_model=Job, responses=error_responses(400, 401, 404, 409, 422, 503))
