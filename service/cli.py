@@ -952,9 +952,9 @@ def _render(
     validated = validate_scene(data, settings.limits)
     check_named_files(validated, scene.parent, allow_outside=allow_outside)
     # and the files it writes, before a render that could take minutes is lost at its end
-    check_writable("-o", output)
+    check_writable("-o", output, image="frame")
     if preview:
-        check_writable("--preview", preview)
+        check_writable("--preview", preview, image="preview")
     if in_process:
         _render_in_process(settings, scene, validated, output, preview, allow_outside)
         return

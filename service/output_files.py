@@ -18,9 +18,18 @@ class OutputPathError(OSError):
     """An output path that cannot be written: its message names the option and the reason."""
 
 
-def check_writable(option: str, path: Path) -> None:
+# What OpenImageIO is known to write from a file name's suffix without asking it (its import costs ~50 ms of
+# a render's start-up): the frame's float channels (RGBA, depth, normal, albedo...) and the 8-bit preview.
+_FRAME_SUFFIXES = (".exr",)
+_PREVIEW_SUFFIXES = (".png", ".jpg", ".jpeg", ".exr", ".tif", ".tiff")
+
+
+def check_writable(option: str, path: Path, image: str | None = None) -> None:
     """Raise `OutputPathError` naming ``option`` (e.g. ``-o``) unless a file can be written in
-    ``path``'s folder (created if missing, as the writers do) and ``path`` is not a folder."""
+    ``path``'s folder (created if missing, as the writers do) and ``path`` is not a folder.
+    ``image``: ``"frame"`` (the multi-channel float EXR) or ``"preview"`` (an 8-bit RGB image): the
+    file name must also name a format OpenImageIO writes that way (a render wrote ``-o out.png`` or
+    ``-o out`` only to fail at its end, the image lost)."""
     folder = path.parent if str(path.parent) else Path(".")
     try:
         if path.is_dir():
@@ -33,3 +42,21 @@ def check_writable(option: str, path: Path) -> None:
         os.unlink(probe)
     except OSError as e:
         raise OutputPathError(f"{option} {path}: cannot be written ({e.strerror or e})") from None
+    if image is not None:
+        check_image_format(option, path, image)
+
+
+def check_image_format(option: str, path: Path, image: str) -> None:
+    """`OutputPathError` unless ``path``'s suffix names a format that holds a ``frame`` (any number of
+    float channels) or a ``preview`` (8-bit RGB); OpenImageIO is asked only for a suffix not known here."""
+    suffix = path.suffix.lower()
+    if suffix in (_FRAME_SUFFIXES if image == "frame" else _PREVIEW_SUFFIXES):
+        return
+    import OpenImageIO as oiio
+
+    out = oiio.ImageOutput.create(str(path)) if suffix else None
+    if out is None:
+        oiio.geterror()  # (read, or OpenImageIO prints it at exit)
+        raise OutputPathError(f"{option} {path}: no image format is known by that file name (e.g. {'.exr' if image == 'frame' else '.png'})")
+    if image == "frame" and not out.supports("nchannels"):
+        raise OutputPathError(f"{option} {path}: {out.format_name()} cannot hold the frame's float channels (use .exr)")

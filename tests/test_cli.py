@@ -207,6 +207,10 @@ def test_an_output_that_cannot_be_written_is_named_before_the_render(scene_file,
         (("-o", blocker / "x.exr"), "-o", "is not a folder"),
         (("-o", tmp_path / "out.exr", "--preview", blocker / "p.png"), "--preview", "is not a folder"),
         (("-o", tmp_path), "-o", "is a folder"),
+        # a name no writer takes, or one that cannot hold float channels, failed only after the render (image lost)
+        (("-o", tmp_path / "out.png"), "-o", "png cannot hold the frame's float channels"),
+        (("-o", tmp_path / "out"), "-o", "no image format is known by that file name"),
+        (("-o", tmp_path / "out.exr", "--preview", tmp_path / "p"), "--preview", "no image format is known"),
     ]
     for args, option, why in cases:
         for mode in (("--in-process",), ()):
