@@ -154,3 +154,37 @@ def test_an_alpha_mask_refuses_wrap_and_offset(extra):
     with pytest.raises(SceneError) as e:
         validate_scene(doc)
     assert "materials.m.opacity" in str(e.value) and "alpha mask repeats" in str(e.value), str(e.value)
+
+
+@pytest.mark.parametrize("lanes", [1, 16])
+def test_non_finite_or_huge_uv_and_footprint_never_read_outside_the_image(dev, lanes):
+    """(u, v) or a footprint that is NaN, inf or past float32's integers (a mesh's uvs of 1e30, a
+    footprint of inf * 0) gave a NaN texel coordinate, cast to any int: reads outside the texture
+    (other textures, other buffers: -8e33 in a rendered pixel, a different value each run). Every
+    lookup of each mode and filter, mipmapped, now lies within its own image's texel values,
+    between neighbours in the atlas that hold values no image of the test has."""
+    from service.scene.textures import ImageTexture
+    from worker.texture_atlas import TextureAtlas
+
+    rng = np.random.default_rng(3)
+    atlas, modes = TextureAtlas(), list(itertools.product(MODES, ("nearest", "bilinear")))
+    walls = ImageTexture(file="wall.exr")
+    atlas.add_decoded(walls, np.full((8, 8, 3), -1e6, np.float32))
+    atlas.add(walls, None, 1 << 30, "wall-before")
+    for k, (mode, filt) in enumerate(modes):
+        tex = ImageTexture(file=f"{k}.exr", filter=filt, wrap=mode)
+        atlas.add_decoded(tex, rng.uniform(0.25, 0.75, (16, 32, 3)).astype(np.float32))  # mip levels too
+        atlas.add(tex, None, 1 << 30, f"t{k}")
+    after = ImageTexture(file="wall2.exr")
+    atlas.add_decoded(after, np.full((8, 8, 3), 1e6, np.float32))
+    atlas.add(after, None, 1 << 30, "wall-after")
+    atlas = atlas.finish()
+    bad = np.array([np.nan, np.inf, -np.inf, 1e30, -1e30, 3e38, -3e38, 1e10, -1e-30, 0.5], np.float32)
+    n = 16 * 64
+    tex = (1 + rng.integers(0, len(modes), n)).astype(np.int32)
+    uvw = np.zeros((n, 4), np.float32)
+    uvw[:, 0], uvw[:, 1] = rng.choice(bad, n), rng.choice(bad, n)
+    uvw[:, 2] = rng.choice(np.array([np.nan, np.inf, 0.0, 1e30, 1e-3], np.float32), n)
+    got = run(dev, "tex_eval", lanes, n, [atlas.texels, atlas.info, atlas.levels, tex, uvw], np.zeros((n, 4), np.float32))[:, :3]
+    assert np.isfinite(got).all()
+    assert got.min() >= 0.25 - 1e-6 and got.max() <= 0.75 + 1e-6, (got.min(), got.max())

@@ -51,10 +51,12 @@ inline lf lf_log2(lf x) {
 inline li tex_wrap(li i, li n) { return i < 0 ? i + n : (i >= n ? i - n : i); }
 
 // The texel index i in [-1, n] of a bilinear blend: wrapped (repeat) or clamped to the edge
-// (clamp, mirror).
+// (clamp, mirror). Whatever i (a NaN coordinate converts to any int), the result is in [0, n):
+// never a read outside the image.
 inline li tex_index(li i, li n, li mode) {
     const li edge = i < 0 ? LI(0) : (i >= n ? n - 1 : i);
-    return mode == TEX_WRAP_REPEAT ? tex_wrap(i, n) : edge;
+    const li r = mode == TEX_WRAP_REPEAT ? tex_wrap(i, n) : edge;
+    return r < 0 ? LI(0) : (r >= n ? n - 1 : r);
 }
 
 // The lookup coordinate s brought into [0, 1] by the wrap mode (TEX_WRAP_*).
@@ -64,7 +66,8 @@ inline lf tex_wrap_coord(lf s, li mode) {
     const lf r2 = 2.0f * (s_half - lf_floor(s_half));  // s mod 2, in [0, 2)
     const lf mirror = r2 > 1.0f ? 2.0f - r2 : r2;
     const lf clamp = s < 0.0f ? LF(0.0f) : (s > 1.0f ? LF(1.0f) : s);
-    return mode == TEX_WRAP_MIRROR ? mirror : (mode == TEX_WRAP_CLAMP ? clamp : repeat);
+    const lf r = mode == TEX_WRAP_MIRROR ? mirror : (mode == TEX_WRAP_CLAMP ? clamp : repeat);
+    return r >= 0.0f && r <= 1.0f ? r : LF(0.0f);  // (a non-finite s: NaN, which would index anywhere)
 }
 
 inline lv3 tex_texel(__global const float4* texels, li offset, li w, li x, li y) {
@@ -74,8 +77,8 @@ inline lv3 tex_texel(__global const float4* texels, li offset, li w, li x, li y)
 // The texel of an offset x w x h image that holds (s, t) in [0, 1)^2.
 inline lv3 tex_nearest(__global const float4* texels, li offset, li w, li h, lf s, lf t) {
     li x = lf_to_li(s * li_to_lf(w)), y = lf_to_li((1.0f - t) * li_to_lf(h));
-    x = x >= w ? w - 1 : x;
-    y = y >= h ? h - 1 : y;
+    x = x >= w ? w - 1 : (x < 0 ? LI(0) : x);
+    y = y >= h ? h - 1 : (y < 0 ? LI(0) : y);
     return tex_texel(texels, offset, w, x, y);
 }
 
@@ -123,6 +126,7 @@ inline lv3 texture_eval(__global const float4* texels, __global const float4* in
         lf D = texels_wide > 1.0f ? lf_log2(texels_wide) : LF(0.0f);
         const lf top = li_to_lf(n_levels - 1);
         D = D < top ? D : top;
+        D = D >= 0.0f ? D : LF(0.0f);  // (NaN: a level outside the mip chain)
         const li l0 = lf_to_li(D);
         const lf f = D - li_to_lf(l0);
         const li first = lf_as_li(b.z);
