@@ -11,12 +11,16 @@ mixes textures, filters and modes.
 from __future__ import annotations
 
 import itertools
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from service.scene import validate_scene
 from tests.test_textures import run
+from worker.render import render_frame
 
 MODES = ("repeat", "mirror", "clamp")
 
@@ -188,3 +192,23 @@ def test_non_finite_or_huge_uv_and_footprint_never_read_outside_the_image(dev, l
     got = run(dev, "tex_eval", lanes, n, [atlas.texels, atlas.info, atlas.levels, tex, uvw], np.zeros((n, 4), np.float32))[:, :3]
     assert np.isfinite(got).all()
     assert got.min() >= 0.25 - 1e-6 and got.max() <= 0.75 + 1e-6, (got.min(), got.max())
+
+
+@pytest.mark.parametrize("map_field", ["opacity", "reflectance", "normal_map"])
+def test_a_mesh_with_uvs_past_float32_renders_each_surface_map(map_field, tmp_path):
+    """Inline uvs of 1e300 pass the finite check (float64) and are inf on the device: the alpha mask's
+    lookup (kernels/geometry/alpha_mask.cl) then read outside its buffer and segfaulted the process."""
+    from farm_fixtures import tiny_scene
+
+    from service.scene import Limits
+    from worker.assets import AssetSource
+
+    grid = Path(__file__).resolve().parent.parent / "examples" / "textures" / "uv-grid.png"
+    s = tiny_scene(16, 16, 16, 1)
+    s["materials"]["masked"] = {"type": "diffuse", map_field: {"type": "image", "file": str(grid)}}
+    s["shapes"].append(
+        {"type": "mesh", "material": "masked", "vertices": [[-1, 0, 0.5], [1, 0, 0.5], [0, 1.5, 0.5]], "indices": [[0, 1, 2]],
+         "uvs": [[0, 0], [1e300, 0], [0, -1e300]]}
+    )  # fmt: skip
+    image, _ = render_frame(validate_scene(json.dumps(s), Limits()), AssetSource(base_dir=tmp_path, confine=False))
+    assert np.isfinite(image.rgba).all() and image.rgba.min() >= 0.0 and image.rgba[..., :3].max() < 100.0

@@ -28,14 +28,18 @@ inline float alpha_opacity(__global const float* masks, int n_prims, int img, fl
     float s = u * rec[ALPHA_IMAGE_SCALE], t = v * rec[ALPHA_IMAGE_SCALE + 1];
     s -= floor(s);
     t -= floor(t);
+    // a non-finite (u, v) (a mesh's uvs of 1e300 are inf in float32) made s NaN, cast to any int: a read
+    // outside the masks buffer, a segfault of the worker. NaN to 0; the indices below stay in the image.
+    s = s >= 0.0f && s <= 1.0f ? s : 0.0f;
+    t = t >= 0.0f && t <= 1.0f ? t : 0.0f;
     if (as_int(rec[ALPHA_IMAGE_FLAGS]) & 1) {  // nearest
-        const int x = min((int)(s * (float)w), w - 1), y = min((int)((1.0f - t) * (float)h), h - 1);
+        const int x = clamp((int)(s * (float)w), 0, w - 1), y = clamp((int)((1.0f - t) * (float)h), 0, h - 1);
         return alpha_texel(masks, offset, w, x, y);
     }
     const float px = s * (float)w - 0.5f, py = (1.0f - t) * (float)h - 0.5f;  // row 0: v = 1
     const float fx = floor(px), fy = floor(py);
     const float wx = px - fx, wy = py - fy;
-    const int x0 = alpha_wrap((int)fx, w), y0 = alpha_wrap((int)fy, h);
+    const int x0 = clamp(alpha_wrap((int)fx, w), 0, w - 1), y0 = clamp(alpha_wrap((int)fy, h), 0, h - 1);
     const int x1 = alpha_wrap(x0 + 1, w), y1 = alpha_wrap(y0 + 1, h);
     const float top = alpha_texel(masks, offset, w, x0, y0) * (1.0f - wx) + alpha_texel(masks, offset, w, x1, y0) * wx;
     const float bottom = alpha_texel(masks, offset, w, x0, y1) * (1.0f - wx) + alpha_texel(masks, offset, w, x1, y1) * wx;
