@@ -64,6 +64,7 @@ CURVE = {"type": "curve", "control_points": [[0, 0, 0], [0, 0.3, 0], [0, 0.6, 0]
         (lambda s: s["film"].update(filter={"type": "box", "radius": 1e-300}), "film.filter.radius: must be >= 0.001"),
         (lambda s: s.update(integrator={"type": "photon", "photons": 1000, "radius": 1e-300}), "integrator.radius: must be >= 1e-30"),
         (lambda s: s["shapes"].append({**CURVE, "width": 1e300}), "shapes[3].width: 1e+300 is beyond the limit max_coordinate"),
+        (lambda s: s["shapes"].append(triangle(uvs=[[0, 0], [1e300, 0], [0, 1], [1, 1]])), "shapes[3].uvs: must be finite numbers"),
     ],
 )
 def test_sizes_that_vanish_or_overflow_in_the_worker_are_422(http, edit, field):

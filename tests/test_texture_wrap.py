@@ -196,8 +196,8 @@ def test_non_finite_or_huge_uv_and_footprint_never_read_outside_the_image(dev, l
 
 @pytest.mark.parametrize("map_field", ["opacity", "reflectance", "normal_map"])
 def test_a_mesh_with_uvs_past_float32_renders_each_surface_map(map_field, tmp_path):
-    """Inline uvs of 1e300 pass the finite check (float64) and are inf on the device: the alpha mask's
-    lookup (kernels/geometry/alpha_mask.cl) then read outside its buffer and segfaulted the process."""
+    """An OBJ's vt of 1e300 (finite in float64, as inline uvs of 1e300 were) are inf on the device: the
+    alpha mask's lookup (kernels/geometry/alpha_mask.cl) then read outside its buffer and segfaulted the process."""
     from farm_fixtures import tiny_scene
 
     from service.scene import Limits
@@ -206,9 +206,7 @@ def test_a_mesh_with_uvs_past_float32_renders_each_surface_map(map_field, tmp_pa
     grid = Path(__file__).resolve().parent.parent / "examples" / "textures" / "uv-grid.png"
     s = tiny_scene(16, 16, 16, 1)
     s["materials"]["masked"] = {"type": "diffuse", map_field: {"type": "image", "file": str(grid)}}
-    s["shapes"].append(
-        {"type": "mesh", "material": "masked", "vertices": [[-1, 0, 0.5], [1, 0, 0.5], [0, 1.5, 0.5]], "indices": [[0, 1, 2]],
-         "uvs": [[0, 0], [1e300, 0], [0, -1e300]]}
-    )  # fmt: skip
-    image, _ = render_frame(validate_scene(json.dumps(s), Limits()), AssetSource(base_dir=tmp_path, confine=False))
+    (tmp_path / "far-uvs.obj").write_text("v -1 0 0.5\nv 1 0 0.5\nv 0 1.5 0.5\nvt 0 0\nvt 1e300 0\nvt 0 -1e300\nf 1/1 2/2 3/3\n")
+    s["shapes"].append({"type": "mesh", "material": "masked", "file": "far-uvs.obj"})
+    image, _ = render_frame(validate_scene(json.dumps(s), Limits()), AssetSource(base_dir=tmp_path))
     assert np.isfinite(image.rgba).all() and image.rgba.min() >= 0.0 and image.rgba[..., :3].max() < 100.0

@@ -176,8 +176,9 @@ class Mesh(ShapeBase):
             if self.uvs is not None:
                 if len(self.uvs) != len(self.vertices):
                     raise ValueError("uvs: must have one entry per vertex")
-                if not np.all(np.isfinite(np.asarray(self.uvs, np.float64))):
-                    raise ValueError("uvs: must be finite numbers")
+                with np.errstate(over="ignore"):  # finite in float32, as the device holds them (1e300 was inf there)
+                    if not np.all(np.isfinite(np.asarray(self.uvs, np.float64).astype(np.float32))):
+                        raise ValueError("uvs: must be finite numbers (within float32's range, |uv| < 3.4e38)")
             if self.colors is not None:
                 if len(self.colors) != len(self.vertices):
                     raise ValueError("colors: must have one entry per vertex")
@@ -187,8 +188,9 @@ class Mesh(ShapeBase):
                 tangents = np.asarray(self.tangents, np.float64)
                 if len(tangents) != len(self.vertices):
                     raise ValueError("tangents: must have one entry per vertex")
-                if not np.all(np.isfinite(tangents)):
-                    raise ValueError("tangents: must be finite numbers")
+                with np.errstate(over="ignore"):
+                    if not np.all(np.isfinite(tangents.astype(np.float32))):
+                        raise ValueError("tangents: must be finite numbers (within float32's range)")
                 if self.subdivide:
                     raise ValueError("tangents: not with subdivide (the subdivided surface's tangents are computed)")
         elif any(x is not None for x in (self.indices, self.normals, self.uvs, self.tangents, self.colors)):
