@@ -57,6 +57,7 @@ def check_image_format(option: str, path: Path, image: str) -> None:
     out = oiio.ImageOutput.create(str(path)) if suffix else None
     if out is None:
         oiio.geterror()  # (read, or OpenImageIO prints it at exit)
-        raise OutputPathError(f"{option} {path}: no image format is known by that file name (e.g. {'.exr' if image == 'frame' else '.png'})")
+        example = ".exr" if image == "frame" else ".png"
+        raise OutputPathError(f"{option} {path}: no image format is known by that file name (e.g. {example})")
     if image == "frame" and not out.supports("nchannels"):
         raise OutputPathError(f"{option} {path}: {out.format_name()} cannot hold the frame's float channels (use .exr)")

@@ -26,7 +26,6 @@ from pydantic import Field, ValidationInfo, model_validator
 from .limits import limits_of
 from .types import ContractModel
 
-
 # A filter size below a thousandth of a pixel filters nothing; and one of 1e-300 (allowed by "> 0") squared to 0
 # in the filters' constants (ZeroDivisionError in every tile's film, and in bdpt's light image).
 MIN_FILTER_SIZE = 1e-3
@@ -52,7 +51,9 @@ class GaussianFilter(ContractModel):
 
 class MitchellFilter(ContractModel):
     type: Literal["mitchell"] = Field(default="mitchell", description="`mitchell`: the Mitchell-Netravali cubic (negative lobes)")
-    radius: float = Field(default=2.0, ge=MIN_FILTER_SIZE, le=16.0, description="half-width in pixels: the cubic's [-2, 2] is stretched onto it")
+    radius: float = Field(
+        default=2.0, ge=MIN_FILTER_SIZE, le=16.0, description="half-width in pixels: the cubic's [-2, 2] is stretched onto it"
+    )
     b: float = Field(default=1.0 / 3.0, ge=0.0, le=1.0, description="Mitchell-Netravali B")
     c: float = Field(default=1.0 / 3.0, ge=0.0, le=1.0, description="Mitchell-Netravali C")
 

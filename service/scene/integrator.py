@@ -91,7 +91,9 @@ class PhotonIntegrator(IntegratorBase):
     alpha: float = Field(default=0.7, gt=0.0, lt=1.0, description="progressive radius reduction: r_{i+1}^2 = r_i^2 (i + alpha) / (i + 1)")
     radius: float | None = Field(
         # (1e-300, allowed by "> 0", made the photon grid's cell 0: ZeroDivisionError in every tile)
-        default=None, ge=1e-30, description="initial maximum gather radius (world units)"
+        default=None,
+        ge=1e-30,
+        description="initial maximum gather radius (world units)",
     )
     nearest: int = Field(default=50, ge=1, le=64, description="photons in the density estimate (at most)")
     max_depth: int = Field(default=8, ge=1, description="bounces of photons and of camera paths through specular surfaces")

@@ -89,7 +89,6 @@ class ShapeBase(ContractModel):
         return self
 
 
-
 def first_out_of_range(faces: Sequence[Sequence[int]], n: int) -> tuple[int, int] | None:
     """(face, corner) of the first index outside [0, n), or None. JSON allows any integer: one past
     int64 (2**64) is out of range too, clipped before numpy sees it (np.asarray raised OverflowError: a 500)."""
@@ -99,6 +98,7 @@ def first_out_of_range(faces: Sequence[Sequence[int]], n: int) -> tuple[int, int
         idx = np.asarray([[min(max(v, -1), n) for v in face] for face in faces], dtype=np.int64)
     bad = np.nonzero((idx < 0) | (idx >= n))
     return (int(bad[0][0]), int(bad[1][0])) if bad[0].size else None
+
 
 class Mesh(ShapeBase):
     type: Literal["mesh"] = Field(default="mesh", description="`mesh`: triangles, inline or from an OBJ or PLY file")
@@ -410,7 +410,8 @@ class BezierPatches(SmoothShape):
             bad = first_out_of_range(self.patch_indices, len(self.vertices or ()))
             if bad is not None:
                 t, c = bad
-                raise ValueError(f"patch_indices[{t}][{c}]: {self.patch_indices[t][c]} is out of range ({len(self.vertices or ())} vertices)")
+                n = len(self.vertices or ())
+                raise ValueError(f"patch_indices[{t}][{c}]: {self.patch_indices[t][c]} is out of range ({n} vertices)")
         return self
 
     def nets(self) -> np.ndarray:
