@@ -89,7 +89,20 @@ def _global(
 ):
     """Flags override the CLFARM_* environment variables (one Settings class)."""
     overrides = {k: v for k, v in {"url": url, "redis_url": redis_url, "token": token, "data": data}.items() if v is not None}
-    ctx.obj = Settings(**overrides)
+    try:
+        ctx.obj = Settings(**overrides)
+    except ValueError as e:  # a CLFARM_* variable that does not parse: was a traceback (exit 1)
+        console.print(f"[red]bad settings[/]: {_settings_error(e)}", highlight=False)
+        raise typer.Exit(EXIT_BAD_INPUT) from None
+
+
+def _settings_error(e: ValueError) -> str:
+    """The variables a Settings error names (CLFARM_MAX_UPLOAD_BYTES: Input should be ...), or its message."""
+    from pydantic import ValidationError
+
+    if not isinstance(e, ValidationError):
+        return str(e)
+    return "; ".join(f"CLFARM_{'_'.join(map(str, err['loc'])).upper()}: {err['msg']}" for err in e.errors())
 
 
 def _settings(ctx: typer.Context, **more) -> Settings:

@@ -12,7 +12,7 @@ import os
 from functools import lru_cache
 from pathlib import Path
 
-from pydantic import Field
+from pydantic import Field, ValidationError
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from .scene.limits import Limits
@@ -198,9 +198,16 @@ class Settings(BaseSettings):
         for name in Limits.model_fields:
             raw = os.environ.get(f"CLFARM_LIMIT_{name.upper()}")
             if raw is not None:
-                overrides[name] = int(raw)
-        if overrides:
-            object.__setattr__(self, "limits", self.limits.model_copy(update=overrides))
+                try:
+                    overrides[name] = int(raw)
+                except ValueError:  # (int()'s own message named no variable)
+                    raise ValueError(f"CLFARM_LIMIT_{name.upper()}: {raw!r} is not a whole number") from None
+        if overrides:  # validated (model_copy is not: CLFARM_LIMIT_MAX_SPP=-5 refused every scene)
+            try:
+                limits = Limits.model_validate({**self.limits.model_dump(), **overrides})
+            except ValidationError as e:
+                raise ValueError("; ".join(f"CLFARM_LIMIT_{str(err['loc'][0]).upper()}: {err['msg']}" for err in e.errors())) from None
+            object.__setattr__(self, "limits", limits)
         if self.redis_password and self.redis_url:
             object.__setattr__(self, "redis_url", with_password(self.redis_url, self.redis_password))
 

@@ -352,3 +352,18 @@ def test_version_prints_the_package_version():
 
     r = clfarm_in_process("--version")
     assert r.exit_code == 0 and r.stdout.strip() == f"clfarm {__version__}"
+
+
+@pytest.mark.parametrize(
+    "env, message",
+    [
+        ({"CLFARM_MAX_UPLOAD_BYTES": "abc"}, "CLFARM_MAX_UPLOAD_BYTES: Input should be a valid integer"),
+        ({"CLFARM_LIMIT_MAX_SPP": "abc"}, "CLFARM_LIMIT_MAX_SPP: 'abc' is not a whole number"),
+        ({"CLFARM_LIMIT_MAX_SPP": "-5"}, "CLFARM_LIMIT_MAX_SPP: Input should be greater than or equal to 1"),
+    ],
+)
+def test_a_setting_that_does_not_parse_is_exit_2_naming_the_variable(env, message):
+    """A bad CLFARM_* variable was a traceback (exit 1); a limit's was not even validated (-5 refused every scene)."""
+    r = clfarm_in_process("status", env=env)
+    assert r.exit_code == 2, r.output
+    assert message in " ".join(r.output.split()), r.output
