@@ -61,6 +61,9 @@ out = Console()
 
 EXIT_FAILED, EXIT_BAD_INPUT, EXIT_UNREACHABLE = 1, 2, 3
 EXIT_INTERRUPTED = 130  # Ctrl-C: 128 + SIGINT, as a shell reports a process SIGINT ended
+# Workers one machine's `clfarm up` or temporary farm starts, at most: each is a Python process with its own
+# device (--workers 100000 went on forking until the machine ran out of memory).
+MAX_LOCAL_WORKERS = 256
 
 
 # -- settings -----------------------------------------------------------------------------
@@ -784,7 +787,14 @@ def _stop_farm(farm) -> None:
 def up(
     ctx: typer.Context,
     n_workers: int | None = typer.Option(
-        None, "--workers", "-w", min=0, envvar="CLFARM_WORKERS", show_default=_default("workers"), help="worker processes"
+        None,
+        "--workers",
+        "-w",
+        min=0,
+        max=MAX_LOCAL_WORKERS,
+        envvar="CLFARM_WORKERS",
+        show_default=_default("workers"),
+        help="worker processes",
     ),
     port: int | None = typer.Option(None, "--port", envvar="CLFARM_PORT", show_default=_default("port"), help="API port"),
 ):
@@ -922,7 +932,7 @@ def render(
     preview: Path | None = typer.Option(None, "--preview", help="also write a PNG preview"),
     frame: int | None = typer.Option(None, "--frame", help="render this frame of the scene's animation as a still"),
     in_process: bool = typer.Option(False, "--in-process", help="render in this process, without a farm"),
-    n_workers: int = typer.Option(1, "--workers", min=1, metavar="N", help="workers of the temporary farm (>= 1)"),
+    n_workers: int = typer.Option(1, "--workers", min=1, max=MAX_LOCAL_WORKERS, metavar="N", help="workers of the temporary farm (>= 1)"),
     allow_outside: bool = typer.Option(False, "--allow-outside-files", help=_ALLOW_OUTSIDE_HELP),
     resolution: str | None = _RESOLUTION,
     camera: str | None = _CAMERA,

@@ -367,3 +367,13 @@ def test_a_setting_that_does_not_parse_is_exit_2_naming_the_variable(env, messag
     r = clfarm_in_process("status", env=env)
     assert r.exit_code == 2, r.output
     assert message in " ".join(r.output.split()), r.output
+
+
+@pytest.mark.parametrize(
+    "args", [("up", "--workers", 100000, "--port", 99999), ("render", "missing.json", "-o", "x.exr", "--workers", 1000)]
+)
+def test_a_local_farm_of_thousands_of_workers_is_refused_before_any_starts(args):
+    """`up --workers 100000` forked worker processes until the machine ran out of memory. (Without the
+    bound these runs still start nothing: a port past 65535 fails first, the scene file is missing.)"""
+    r = clfarm_in_process(*args)
+    assert r.exit_code == 2 and "less than or equal to 256" in " ".join(r.output.split()), r.output
