@@ -8,7 +8,7 @@ import json
 import httpx
 import numpy as np
 import pytest
-from farm_fixtures import api_farm, tiny_scene  # noqa: F401
+from farm_fixtures import REPO, api_farm, tiny_scene  # noqa: F401
 
 HUGE = 2**64  # JSON allows any integer; numpy's int64 and the kernels' int32 do not
 
@@ -115,3 +115,20 @@ def test_a_scene_file_json_cannot_read_is_exit_2_naming_it(tmp_path, content, me
     result = clfarm_in_process("render", scene, "-o", tmp_path / "out.exr", "--in-process")
     assert result.exit_code == 2, result.stdout
     assert message in " ".join(result.output.split()), result.output
+
+
+@pytest.mark.parametrize(
+    "overrides, error",
+    [
+        ([], "overrides: must be an object"),  # ([], "" and 0 were taken as "no overrides")
+        ("", "overrides: must be an object"),
+        ({"resolution": [True, True]}, "overrides.resolution: must be"),  # (was a 1x1 render)
+        ({"defines": []}, "overrides.defines: must be an object"),
+    ],
+)
+def test_import_overrides_of_the_wrong_type_are_422(http, overrides, error):
+    xml = (REPO / "examples" / "import" / "spheres.xml").read_bytes()
+    sha = http.post("/v1/assets", content=xml).json()["sha256"]
+    r = http.post("/v1/jobs", json={"import": {"format": "mitsuba", "asset": sha, "name": "s.xml"}, "overrides": overrides})
+    assert r.status_code == 422, r.text
+    assert any(e.startswith(error) for e in r.json()["errors"]), r.json()["errors"]

@@ -40,7 +40,7 @@ class Options:
     @classmethod
     def from_overrides(cls, overrides: dict | None, where: str = "overrides") -> Options:
         """Options from the REST body's ``overrides`` object (the CLI's flags by the same names)."""
-        o = overrides or {}
+        o = {} if overrides is None else overrides  # (not `or {}`: [], "" and 0 were taken as no overrides)
         if not isinstance(o, dict):
             raise ImportRefused(f"{where}: must be an object")
         known = {"spp", "resolution", "camera", "integrator", "defines", "fps"}
@@ -53,7 +53,8 @@ class Options:
         res = o.get("resolution")
         if res is not None:
             res = parse_resolution(res, f"{where}.resolution") if isinstance(res, str) else res
-            if not (isinstance(res, (list, tuple)) and len(res) == 2 and all(isinstance(v, int) and v >= 1 for v in res)):
+            ints = isinstance(res, (list, tuple)) and all(isinstance(v, int) and not isinstance(v, bool) for v in res)
+            if not (ints and len(res) == 2 and all(v >= 1 for v in res)):  # (not bools: [true, true] was 1x1)
                 raise ImportRefused(f"{where}.resolution: must be 'WxH' or [W, H] of integers >= 1")
             res = (int(res[0]), int(res[1]))
         cam = o.get("camera")
@@ -62,7 +63,7 @@ class Options:
         integ = o.get("integrator")
         if integ is not None and integ not in INTEGRATORS:
             raise ImportRefused(f"{where}.integrator: must be one of {', '.join(INTEGRATORS)}")
-        defines = o.get("defines") or {}
+        defines = {} if o.get("defines") is None else o["defines"]
         if not isinstance(defines, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in defines.items()):
             raise ImportRefused(f"{where}.defines: must be an object of strings (Mitsuba's -D name=value)")
         fps = 24.0 if o.get("fps") is None else o["fps"]
