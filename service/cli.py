@@ -823,7 +823,8 @@ def up(
             farm.start_supervisor(
                 on_restart=lambda i, code: console.print(
                     f"[yellow]worker {i} exited with {code}; restarted it[/] (see {farm.logs / f'worker{i}.log'})", highlight=False
-                )
+                ),
+                on_redis_restart=lambda code: console.print(f"[yellow]Redis exited with {code}; restarted it[/]", highlight=False),
             )
             while True:
                 time.sleep(0.5)

@@ -253,12 +253,39 @@ class LocalFarm:
             restarted.append((i, code))
         return restarted
 
-    def start_supervisor(self, interval: float = 0.5, on_restart: Callable[[int, int], None] | None = None) -> None:
-        """Run `supervise` every ``interval`` seconds in a background thread until `stop`."""
+    def supervise_redis(self) -> int | None:
+        """Start the private Redis again if its server died (kill -9, the OOM killer); returns its exit code.
+
+        Its AOF holds the farm's state and its password is kept, so the API and the workers reconnect
+        and the jobs go on (leases of tiles in hand run out and are taken over). Before, a dead
+        server stayed dead: every job hung, the API answering 503, until someone stopped the farm.
+        """
+        redis = self.redis
+        if redis is None or redis.proc is None or self._stopping.is_set():
+            return None
+        code = redis.proc.poll()
+        if code is None:
+            return None
+        if redis.proc.stderr:
+            redis.proc.stderr.close()
+        redis.start()  # (the object holds the data directory's lock: it restarts its own server)
+        self.restarts += 1
+        return code
+
+    def start_supervisor(
+        self,
+        interval: float = 0.5,
+        on_restart: Callable[[int, int], None] | None = None,
+        on_redis_restart: Callable[[int], None] | None = None,
+    ) -> None:
+        """Run `supervise_redis` and `supervise` every ``interval`` seconds in a background thread until `stop`."""
 
         def loop() -> None:
             while not self._stopping.wait(interval):
                 try:
+                    code = self.supervise_redis()
+                    if code is not None and on_redis_restart is not None:
+                        on_redis_restart(code)
                     for i, code in self.supervise():
                         if on_restart is not None:
                             on_restart(i, code)

@@ -127,6 +127,26 @@ def test_redis_restart_mid_job(restarted, slow_reference, tmp_path):
     assert_same_image(tmp_path / "out.exr", reference)
 
 
+def test_kill_9_of_the_private_redis_is_restarted_by_the_supervisor_and_the_job_finishes(farm_factory, slow_reference, tmp_path):
+    """`clfarm up`'s supervisor (LocalFarm.start_supervisor) restarted dead workers but not its own Redis:
+    after kill -9 of redis-server every job hung (the API answering 503) until the farm was stopped."""
+    scene, reference = slow_reference
+    farm = farm_factory(workers=1, lease=3.0)
+    restarts = []
+    farm.start_supervisor(interval=0.1, on_redis_restart=restarts.append)
+    farm.wait_workers(1)
+    jid = farm.client.submit(scene)["id"]
+    wait_rendering(farm, jid)
+    time.sleep(1.2)  # past the AOF's everysec fsync: the job's records are on disk, as a real farm's would be
+    os.kill(farm.redis.proc.pid, signal.SIGKILL)
+    job = farm.wait_job(jid, timeout=90)
+    assert restarts == [-signal.SIGKILL]
+    assert job["state"] == "done", job
+    assert all(t["state"] == "done" for t in job["tiles"])
+    farm.client.fetch_image(jid, tmp_path / "out.exr")
+    assert_same_image(tmp_path / "out.exr", reference)
+
+
 def test_api_restart_mid_job(restarted, slow_reference, tmp_path):
     scene, reference = slow_reference
     farm = restarted
