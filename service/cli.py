@@ -64,6 +64,7 @@ EXIT_INTERRUPTED = 130  # Ctrl-C: 128 + SIGINT, as a shell reports a process SIG
 # Workers one machine's `clfarm up` or temporary farm starts, at most: each is a Python process with its own
 # device (--workers 100000 went on forking until the machine ran out of memory).
 MAX_LOCAL_WORKERS = 256
+API_RESTART_AFTER_S = 5.0  # `up` starts a dead API again unless it died this soon after it was ready
 
 
 # -- settings -----------------------------------------------------------------------------
@@ -826,10 +827,23 @@ def up(
                 ),
                 on_redis_restart=lambda code: console.print(f"[yellow]Redis exited with {code}; restarted it[/]", highlight=False),
             )
+            api_started = time.monotonic()
             while True:
                 time.sleep(0.5)
                 if farm.api is not None and farm.api.poll() is not None:
-                    console.print(f"[red]the API exited with {farm.api.returncode}[/]; see {farm.logs / 'api.log'}:", highlight=False)
+                    died = farm.api.returncode
+                    # Started again (the jobs are in Redis: nothing is lost; kill -9 used to stop the whole farm),
+                    # unless it died right after it was ready (one that cannot run, and says why: no restart loop).
+                    if died != 0 and time.monotonic() - api_started > API_RESTART_AFTER_S:
+                        log = farm.logs / "api.log"
+                        console.print(f"[yellow]the API exited with {died}; restarting it[/] (see {log})", highlight=False)
+                        try:
+                            farm.start_api()
+                            api_started = time.monotonic()
+                            continue
+                        except (RuntimeError, OSError) as e:
+                            console.print(f"[red]the API did not start again[/]: {e}", markup=False, highlight=False)
+                    console.print(f"[red]the API exited with {died}[/]; see {farm.logs / 'api.log'}:", highlight=False)
                     console.print(farm.log_tail("api"), markup=False, highlight=False)
                     code = EXIT_UNREACHABLE
                     break

@@ -21,7 +21,7 @@ from pathlib import Path
 import httpx
 import pytest
 import redis
-from farm_fixtures import start_farm
+from farm_fixtures import start_farm, tiny_scene
 from test_cli import clean_env
 
 from service.localfarm import free_port
@@ -217,3 +217,33 @@ def test_a_redis_password_setting_reaches_the_url():
     assert Settings(redis_url="redis://:inline@redis:6379/0", redis_password="other").redis_url == "redis://:inline@redis:6379/0"
     unix = Settings(redis_url="unix:///run/clfarm/redis.sock", redis_password="pw").redis_url
     assert redis.connection.parse_url(unix) == {**redis.connection.parse_url("unix:///run/clfarm/redis.sock"), "password": "pw"}
+
+
+def test_up_starts_its_api_again_after_kill_9_and_keeps_the_jobs(tmp_path):
+    """kill -9 of the API stopped the whole farm `up` started (workers, Redis): now the API comes back on
+    its port and the jobs submitted before are still there (Redis holds them)."""
+    port = free_port()
+    proc = start_up(tmp_path / "data", port)
+    try:
+        wait_up(proc, port)
+        url = f"http://127.0.0.1:{port}"
+        jid = httpx.post(f"{url}/v1/jobs", json=tiny_scene(), timeout=10).json()["id"]
+        api = next(pid for pid in children_of(proc.pid) if " serve " in cmdline(pid))
+        time.sleep(5.5)  # past API_RESTART_AFTER_S: a crash right after its start would stop the farm instead
+        os.kill(api, signal.SIGKILL)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                r = httpx.get(f"{url}/v1/jobs/{jid}", params={"tiles": "false"}, timeout=2)
+                if r.status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            assert proc.poll() is None, proc.stderr.read()
+            time.sleep(0.1)
+        assert r.status_code == 200 and r.json()["id"] == jid
+        assert api not in children_of(proc.pid) and proc.poll() is None
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        out = proc.communicate(timeout=60)[1]
+    assert "the API exited with -9; restarting it" in " ".join(out.split()), out
