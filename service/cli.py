@@ -68,6 +68,10 @@ out = Console()
 
 EXIT_FAILED, EXIT_BAD_INPUT, EXIT_UNREACHABLE = 1, 2, 3
 EXIT_INTERRUPTED = 130  # Ctrl-C: 128 + SIGINT, as a shell reports a process SIGINT ended
+# Workers one machine's `clfarm up` or temporary farm starts, at most: each is a Python process with its own
+# device (--workers 100000 went on forking until the machine ran out of memory).
+MAX_LOCAL_WORKERS = 256
+API_RESTART_AFTER_S = 5.0  # `up` starts a dead API again unless it died this soon after it was ready
 
 
 # -- settings -----------------------------------------------------------------------------
@@ -96,8 +100,21 @@ def _global(
 ):
     """Flags override the CLFARM_* environment variables (one Settings class)."""
     overrides = {k: v for k, v in {"url": url, "redis_url": redis_url, "token": token, "data": data}.items() if v is not None}
-    ctx.obj = Settings(**overrides)
+    try:
+        ctx.obj = Settings(**overrides)
+    except ValueError as e:  # a CLFARM_* variable that does not parse: was a traceback (exit 1)
+        console.print(f"[red]bad settings[/]: {_settings_error(e)}", highlight=False)
+        raise typer.Exit(EXIT_BAD_INPUT) from None
     startup_timeline.mark("settings read")
+
+
+def _settings_error(e: ValueError) -> str:
+    """The variables a Settings error names (CLFARM_MAX_UPLOAD_BYTES: Input should be ...), or its message."""
+    from pydantic import ValidationError
+
+    if not isinstance(e, ValidationError):
+        return str(e)
+    return "; ".join(f"CLFARM_{'_'.join(map(str, err['loc'])).upper()}: {err['msg']}" for err in e.errors())
 
 
 def _settings(ctx: typer.Context, **more) -> Settings:
@@ -779,7 +796,14 @@ def _stop_farm(farm) -> None:
 def up(
     ctx: typer.Context,
     n_workers: int | None = typer.Option(
-        None, "--workers", "-w", min=0, envvar="CLFARM_WORKERS", show_default=_default("workers"), help="worker processes"
+        None,
+        "--workers",
+        "-w",
+        min=0,
+        max=MAX_LOCAL_WORKERS,
+        envvar="CLFARM_WORKERS",
+        show_default=_default("workers"),
+        help="worker processes",
     ),
     port: int | None = typer.Option(None, "--port", envvar="CLFARM_PORT", show_default=_default("port"), help="API port"),
 ):
@@ -808,12 +832,26 @@ def up(
             farm.start_supervisor(
                 on_restart=lambda i, code: console.print(
                     f"[yellow]worker {i} exited with {code}; restarted it[/] (see {farm.logs / f'worker{i}.log'})", highlight=False
-                )
+                ),
+                on_redis_restart=lambda code: console.print(f"[yellow]Redis exited with {code}; restarted it[/]", highlight=False),
             )
+            api_started = time.monotonic()
             while True:
                 time.sleep(0.5)
                 if farm.api is not None and farm.api.poll() is not None:
-                    console.print(f"[red]the API exited with {farm.api.returncode}[/]; see {farm.logs / 'api.log'}:", highlight=False)
+                    died = farm.api.returncode
+                    # Started again (the jobs are in Redis: nothing is lost; kill -9 used to stop the whole farm),
+                    # unless it died right after it was ready (one that cannot run, and says why: no restart loop).
+                    if died != 0 and time.monotonic() - api_started > API_RESTART_AFTER_S:
+                        log = farm.logs / "api.log"
+                        console.print(f"[yellow]the API exited with {died}; restarting it[/] (see {log})", highlight=False)
+                        try:
+                            farm.start_api()
+                            api_started = time.monotonic()
+                            continue
+                        except (RuntimeError, OSError) as e:
+                            console.print(f"[red]the API did not start again[/]: {e}", markup=False, highlight=False)
+                    console.print(f"[red]the API exited with {died}[/]; see {farm.logs / 'api.log'}:", highlight=False)
                     console.print(farm.log_tail("api"), markup=False, highlight=False)
                     code = EXIT_UNREACHABLE
                     break
@@ -956,7 +994,7 @@ def render(
     preview: Path | None = typer.Option(None, "--preview", help="also write a PNG preview"),
     frame: int | None = typer.Option(None, "--frame", help="render this frame of the scene's animation as a still"),
     in_process: bool = typer.Option(False, "--in-process", help="render in this process, without a farm"),
-    n_workers: int = typer.Option(1, "--workers", min=1, metavar="N", help="workers of the temporary farm (>= 1)"),
+    n_workers: int = typer.Option(1, "--workers", min=1, max=MAX_LOCAL_WORKERS, metavar="N", help="workers of the temporary farm (>= 1)"),
     allow_outside: bool = typer.Option(False, "--allow-outside-files", help=_ALLOW_OUTSIDE_HELP),
     resolution: str | None = _RESOLUTION,
     camera: str | None = _CAMERA,
@@ -1005,9 +1043,9 @@ def _render(
     startup_timeline.mark("scene validated")
     check_named_files(validated, scene.parent, allow_outside=allow_outside)
     # and the files it writes, before a render that could take minutes is lost at its end
-    check_writable("-o", output)
+    check_writable("-o", output, image="frame")
     if preview:
-        check_writable("--preview", preview)
+        check_writable("--preview", preview, image="preview")
     if in_process:
         _render_in_process(settings, validated, output, preview, head_start)
         return

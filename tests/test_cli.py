@@ -233,6 +233,10 @@ def test_an_output_that_cannot_be_written_is_named_before_the_render(scene_file,
         (("-o", blocker / "x.exr"), "-o", "is not a folder"),
         (("-o", tmp_path / "out.exr", "--preview", blocker / "p.png"), "--preview", "is not a folder"),
         (("-o", tmp_path), "-o", "is a folder"),
+        # a name no writer takes, or one that cannot hold float channels, failed only after the render (image lost)
+        (("-o", tmp_path / "out.png"), "-o", "png cannot hold the frame's float channels"),
+        (("-o", tmp_path / "out"), "-o", "no image format is known by that file name"),
+        (("-o", tmp_path / "out.exr", "--preview", tmp_path / "p"), "--preview", "no image format is known"),
     ]
     for args, option, why in cases:
         for mode in (("--in-process",), ()):
@@ -374,3 +378,28 @@ def test_version_prints_the_package_version():
 
     r = clfarm_in_process("--version")
     assert r.exit_code == 0 and r.stdout.strip() == f"clfarm {__version__}"
+
+
+@pytest.mark.parametrize(
+    "env, message",
+    [
+        ({"CLFARM_MAX_UPLOAD_BYTES": "abc"}, "CLFARM_MAX_UPLOAD_BYTES: Input should be a valid integer"),
+        ({"CLFARM_LIMIT_MAX_SPP": "abc"}, "CLFARM_LIMIT_MAX_SPP: 'abc' is not a whole number"),
+        ({"CLFARM_LIMIT_MAX_SPP": "-5"}, "CLFARM_LIMIT_MAX_SPP: Input should be greater than or equal to 1"),
+    ],
+)
+def test_a_setting_that_does_not_parse_is_exit_2_naming_the_variable(env, message):
+    """A bad CLFARM_* variable was a traceback (exit 1); a limit's was not even validated (-5 refused every scene)."""
+    r = clfarm_in_process("status", env=env)
+    assert r.exit_code == 2, r.output
+    assert message in " ".join(r.output.split()), r.output
+
+
+@pytest.mark.parametrize(
+    "args", [("up", "--workers", 100000, "--port", 99999), ("render", "missing.json", "-o", "x.exr", "--workers", 1000)]
+)
+def test_a_local_farm_of_thousands_of_workers_is_refused_before_any_starts(args):
+    """`up --workers 100000` forked worker processes until the machine ran out of memory. (Without the
+    bound these runs still start nothing: a port past 65535 fails first, the scene file is missing.)"""
+    r = clfarm_in_process(*args)
+    assert r.exit_code == 2 and "less than or equal to 256" in " ".join(r.output.split()), r.output

@@ -40,6 +40,7 @@ become are counted from these inputs before any is made, against ``max_triangles
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Annotated, Literal, NamedTuple
 
 import numpy as np
@@ -86,6 +87,17 @@ class ShapeBase(ContractModel):
         if self.emission_texture is not None and self.emission is None:
             raise ValueError("emission_texture: multiplies emission, which is not given")
         return self
+
+
+def first_out_of_range(faces: Sequence[Sequence[int]], n: int) -> tuple[int, int] | None:
+    """(face, corner) of the first index outside [0, n), or None. JSON allows any integer: one past
+    int64 (2**64) is out of range too, clipped before numpy sees it (np.asarray raised OverflowError: a 500)."""
+    try:
+        idx = np.asarray(faces, dtype=np.int64)
+    except OverflowError:
+        idx = np.asarray([[min(max(v, -1), n) for v in face] for face in faces], dtype=np.int64)
+    bad = np.nonzero((idx < 0) | (idx >= n))
+    return (int(bad[0][0]), int(bad[1][0])) if bad[0].size else None
 
 
 class Mesh(ShapeBase):
@@ -149,14 +161,14 @@ class Mesh(ShapeBase):
                 raise ValueError("vertices: a mesh needs at least 3 vertices")
             if len(self.vertices) > limits.max_inline_vertices:
                 raise ValueError(f"vertices: {len(self.vertices)} exceeds the limit max_inline_vertices={limits.max_inline_vertices}")
+            n = len(self.vertices)
             for name, faces in (("indices", self.indices), ("quads", self.quads), ("creases", self.creases)):
                 if not faces:
                     continue
-                idx = np.asarray(faces, dtype=np.int64)
-                bad = np.nonzero((idx < 0) | (idx >= len(self.vertices)))
-                if bad[0].size:
-                    t, c = int(bad[0][0]), int(bad[1][0])
-                    raise ValueError(f"{name}[{t}][{c}]: {int(idx[t, c])} is out of range (the mesh has {len(self.vertices)} vertices)")
+                bad = first_out_of_range(faces, n)
+                if bad is not None:
+                    t, c = bad
+                    raise ValueError(f"{name}[{t}][{c}]: {faces[t][c]} is out of range (the mesh has {n} vertices)")
             if self.subdivide:
                 self._check_subdivision(limits.max_triangles)
             if self.normals is not None and len(self.normals) != len(self.vertices):
@@ -164,8 +176,9 @@ class Mesh(ShapeBase):
             if self.uvs is not None:
                 if len(self.uvs) != len(self.vertices):
                     raise ValueError("uvs: must have one entry per vertex")
-                if not np.all(np.isfinite(np.asarray(self.uvs, np.float64))):
-                    raise ValueError("uvs: must be finite numbers")
+                with np.errstate(over="ignore"):  # finite in float32, as the device holds them (1e300 was inf there)
+                    if not np.all(np.isfinite(np.asarray(self.uvs, np.float64).astype(np.float32))):
+                        raise ValueError("uvs: must be finite numbers (within float32's range, |uv| < 3.4e38)")
             if self.colors is not None:
                 if len(self.colors) != len(self.vertices):
                     raise ValueError("colors: must have one entry per vertex")
@@ -175,8 +188,9 @@ class Mesh(ShapeBase):
                 tangents = np.asarray(self.tangents, np.float64)
                 if len(tangents) != len(self.vertices):
                     raise ValueError("tangents: must have one entry per vertex")
-                if not np.all(np.isfinite(tangents)):
-                    raise ValueError("tangents: must be finite numbers")
+                with np.errstate(over="ignore"):
+                    if not np.all(np.isfinite(tangents.astype(np.float32))):
+                        raise ValueError("tangents: must be finite numbers (within float32's range)")
                 if self.subdivide:
                     raise ValueError("tangents: not with subdivide (the subdivided surface's tangents are computed)")
         elif any(x is not None for x in (self.indices, self.normals, self.uvs, self.tangents, self.colors)):
@@ -393,11 +407,11 @@ class BezierPatches(SmoothShape):
                 raise ValueError("patch_indices: give at least one patch")
             if len(self.vertices or ()) > limit or 16 * len(self.patch_indices) > limit:
                 raise ValueError(f"vertices: the control points exceed the limit max_inline_vertices={limit}")
-            idx = np.asarray(self.patch_indices, np.int64)
-            bad = np.nonzero((idx < 0) | (idx >= len(self.vertices or ())))
-            if bad[0].size:
-                t, c = int(bad[0][0]), int(bad[1][0])
-                raise ValueError(f"patch_indices[{t}][{c}]: {int(idx[t, c])} is out of range ({len(self.vertices or ())} vertices)")
+            bad = first_out_of_range(self.patch_indices, len(self.vertices or ()))
+            if bad is not None:
+                t, c = bad
+                n = len(self.vertices or ())
+                raise ValueError(f"patch_indices[{t}][{c}]: {self.patch_indices[t][c]} is out of range ({n} vertices)")
         return self
 
     def nets(self) -> np.ndarray:
@@ -481,6 +495,9 @@ class Curve(SmoothShape):
     def _check(self, info: ValidationInfo) -> Curve:
         n, p = len(self.control_points), self.degree
         limit = limits_of(info).max_inline_vertices
+        bound = limits_of(info).max_coordinate
+        if self.width > bound:  # (1e300 made the tube's vertices inf: the BVH build refused them, every tile failed)
+            raise ValueError(f"width: {self.width:g} is beyond the limit max_coordinate={bound} (world units)")
         if n > limit:
             raise ValueError(f"control_points: {n} points exceed the limit max_inline_vertices={limit}")
         if self.basis == "bezier" and (n - 1) % p:
