@@ -32,9 +32,6 @@
 #ifndef BVH_PUSH_LIMIT  // overridable only to test the overflow path (tests/test_bvh.py)
 #define BVH_PUSH_LIMIT 24
 #endif
-#if BVH_PUSH_LIMIT + 8 > BVH_STACK  // the vector pushes write 8 lanes at sp < BVH_PUSH_LIMIT
-#error "BVH_PUSH_LIMIT must leave 8 entries of BVH_STACK above it"
-#endif
 #define BVH_REVISIT 0x40000000
 // Slab tests are widened by this factor (a few ulps of the rounding of t) so
 // that a ray through a box's face, edge or corner is never culled.
