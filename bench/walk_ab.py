@@ -115,7 +115,8 @@ def main(argv=None) -> int:
     tris, pairs, emitters, camera = R.scene_geometry(args.scene)
     geo = GeometryBuffers.build(tris, np.zeros((0, 4), np.float32), pairs)
     dev = default_device()
-    progs = {name: _program(dev, Path(root), args.walk, args.lanes, geo.build_options()) for name, root in (("base", args.base), ("new", args.new))}
+    trees = {"base": args.base, "new": args.new}
+    progs = {name: _program(dev, Path(root), args.walk, args.lanes, geo.build_options()) for name, root in trees.items()}
     gargs = geo.upload(dev).kernel_args
     kinds = {
         "camera": ("closest", *R.camera_rays(camera, 400, 400), 3.0e38),
