@@ -47,7 +47,7 @@ import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Any
 
 import typer
 from rich.console import Console
@@ -57,9 +57,6 @@ from rich.table import Table
 from .cli_denoise import denoise as denoise_command
 from .logging_setup import configure_logging
 from .settings import Settings, without_password
-
-if TYPE_CHECKING:
-    from worker.assets import AssetSource
 
 startup_timeline.mark("cli: imports done")
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="clfarm: a distributed OpenCL render farm.")
@@ -931,7 +928,8 @@ class _InProcessHeadStart:
         from worker.device_preload import DevicePreload
 
         self.device_preload = DevicePreload()
-        self.assets: AssetSource | None = None
+        # a worker.assets.AssetSource (the control plane imports the worker lazily only: tests/test_layering.py)
+        self.assets: Any = None
 
     def begin_with(self, data, folder: Path, allow_outside: bool) -> None:
         """Start on the scene document ``data`` (not validated yet) of a scene file in ``folder``."""
