@@ -1,0 +1,498 @@
+"""Random user-like Mitsuba 3 scenes rendered by Mitsuba and by clfarm after import, compared against each one's noise.
+
+``python -m bench.scene_fuzz --count N --seed S --out DIR`` writes DIR/fuzz_SSSS/scene.xml (and the meshes,
+images and environment maps it names) for N scenes drawn from seeds S, S+1, ..., renders each with Mitsuba 3
+(``--variant``, scalar_rgb by default) and with clfarm in-process (the importer's scene, `worker.render`) at the
+same ``--spp``, two sampler seeds each, and prints one line per scene: the channel means' ratio (ours / Mitsuba),
+its noise, and the 8×8-block error of ours against Mitsuba relative to the seed-to-seed noise of both renderers.
+A scene whose means differ by more than max(0.5 %, 5 σ), or whose blocks disagree by more than 2.5× the noise,
+is flagged ``FLAG``. DIR/results.json holds every figure; docs/fuzz-references.md what the runs found.
+
+The scenes stay inside what docs/import.md calls supported (and exact): a floor, two to four objects (rectangle,
+cube, sphere, disk, obj and ply meshes with smooth or flat normals and uvs) under random rotations, non-uniform
+scales (not on spheres) and translations; BSDFs diffuse (an RGB, a bitmap or a checkerboard on shapes whose uvs
+Mitsuba and clfarm share), conductor and roughconductor (presets, eta/k, Beckmann and GGX), dielectric,
+roughdielectric, thindielectric, plastic, roughplastic, some inside ``twosided``; one or two emitters among area
+(an overhead rectangle), point, spot, directional, constant and envmap (an EXR written here); a perspective
+(random fov axis, near clip) or thinlens camera that looks at the objects; hdrfilm 64×64 or 96×64 with a box or
+gaussian filter; the path integrator with random max_depth and rr_depth. ``--only 3,7`` reruns scenes by index.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+UV_SHAPES = ("rectangle", "disk", "obj", "ply")  # uvs that Mitsuba and clfarm share (docs/import.md)
+PRESETS = ("Au", "Ag", "Cu", "Al", "Cr", "Ni", "W")
+IORS = ("bk7", "water", "diamond", "acrylic glass", "polycarbonate")
+
+
+@dataclass
+class Draft:
+    """One scene being written: its XML body and the side files it names."""
+
+    rng: np.random.Generator
+    parts: list[str] = field(default_factory=list)
+    files: dict[str, bytes | np.ndarray] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    def u(self, lo: float, hi: float) -> float:
+        return float(self.rng.uniform(lo, hi))
+
+    def pick(self, seq):
+        return seq[int(self.rng.integers(len(seq)))]
+
+    def chance(self, p: float) -> bool:
+        return bool(self.rng.random() < p)
+
+
+def _rgb(v) -> str:
+    return ", ".join(f"{c:.4g}" for c in v)
+
+
+def _colour(d: Draft, lo: float = 0.1, hi: float = 0.9) -> str:
+    return _rgb([d.u(lo, hi) for _ in range(3)])
+
+
+# ---------------------------------------------------------------- side files
+
+
+def uv_sphere_obj(n_u: int = 16, n_v: int = 8) -> str:
+    """A unit UV sphere with smooth vertex normals and uvs (OBJ text)."""
+    lines = []
+    for j in range(n_v + 1):
+        theta = math.pi * j / n_v
+        for i in range(n_u + 1):
+            phi = 2 * math.pi * i / n_u
+            p = (math.sin(theta) * math.cos(phi), math.cos(theta), math.sin(theta) * math.sin(phi))
+            lines.append("v %.6f %.6f %.6f" % p)
+            lines.append("vn %.6f %.6f %.6f" % p)
+            lines.append(f"vt {i / n_u:.6f} {1 - j / n_v:.6f}")
+    faces = []
+    for j in range(n_v):
+        for i in range(n_u):
+            a = j * (n_u + 1) + i + 1
+            b, c, e = a + 1, a + n_u + 1, a + n_u + 2
+            if j > 0:
+                faces.append(f"f {a}/{a}/{a} {b}/{b}/{b} {c}/{c}/{c}")
+            if j < n_v - 1:
+                faces.append(f"f {b}/{b}/{b} {e}/{e}/{e} {c}/{c}/{c}")
+    return "\n".join(lines + faces) + "\n"
+
+
+def prism_ply() -> str:
+    """A flat-shaded triangular prism (each face its own vertices, face normals, uvs) as ASCII PLY."""
+    tri = [(-1.0, -1.0), (1.0, -1.0), (0.0, 1.0)]
+    verts, faces = [], []
+
+    def quad(ps, n):
+        base = len(verts)
+        for p, uv in zip(ps, ((0, 0), (1, 0), (1, 1), (0, 1)), strict=True):
+            verts.append((*p, *n, *uv))
+        faces.append((base, base + 1, base + 2))
+        faces.append((base, base + 2, base + 3))
+
+    for k in range(3):
+        (x0, y0), (x1, y1) = tri[k], tri[(k + 1) % 3]
+        n = np.array([y1 - y0, -(x1 - x0), 0.0])
+        n /= np.linalg.norm(n)
+        quad([(x0, y0, -1), (x1, y1, -1), (x1, y1, 1), (x0, y0, 1)], tuple(n))
+    for z, n in ((1.0, (0, 0, 1)), (-1.0, (0, 0, -1))):
+        base = len(verts)
+        order = tri if z > 0 else tri[::-1]
+        for (x, y) in order:
+            verts.append((x, y, z, *n, (x + 1) / 2, (y + 1) / 2))
+        faces.append((base, base + 1, base + 2))
+    head = (
+        "ply\nformat ascii 1.0\n"
+        f"element vertex {len(verts)}\n"
+        + "".join(f"property float {p}\n" for p in ("x", "y", "z", "nx", "ny", "nz", "u", "v"))
+        + f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
+    )
+    body = "".join(" ".join(f"{c:.6f}" for c in v) + "\n" for v in verts)
+    body += "".join(f"3 {a} {b} {c}\n" for a, b, c in faces)
+    return head + body
+
+
+def texture_image(rng: np.random.Generator) -> np.ndarray:
+    """A 16×16 RGB picture whose halves and quadrants differ (so a flipped or shifted lookup shows)."""
+    h = w = 16
+    y, x = np.mgrid[0:h, 0:w] / 15.0
+    img = np.stack([0.15 + 0.8 * x, 0.15 + 0.8 * y, 0.2 + 0.6 * ((x > 0.5) ^ (y > 0.25))], axis=-1)
+    return (img * rng.uniform(0.7, 1.0, 3)).astype(np.float32)
+
+
+def sky_image(rng: np.random.Generator) -> np.ndarray:
+    """A 32×16 latitude-longitude sky: a gradient plus a soft bright patch."""
+    h, w = 16, 32
+    v, uu = np.mgrid[0:h, 0:w]
+    up = 1.0 - v / (h - 1)
+    img = np.stack([0.2 + 0.5 * up, 0.25 + 0.5 * up, 0.4 + 0.6 * up], axis=-1)
+    cu, cv = rng.integers(0, w), rng.integers(2, h // 2)
+    img += 4.0 * np.exp(-((uu - cu) ** 2 + (v - cv) ** 2) / 4.0)[..., None]
+    return img.astype(np.float32)
+
+
+# ---------------------------------------------------------------- plugins
+
+
+def transform(d: Draft, kind: str, centre: tuple[float, float, float], size: float) -> str:
+    """to_world: a scale (non-uniform except for spheres), a rotation about a random axis, then the centre."""
+    if kind == "sphere":
+        sc = f'<scale value="{size:.4g}"/>'
+    else:
+        s = [size * d.u(0.6, 1.4) for _ in range(3)]
+        sc = f'<scale x="{s[0]:.4g}" y="{s[1]:.4g}" z="{s[2]:.4g}"/>'
+    axis = d.rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    rot = f'<rotate x="{axis[0]:.4f}" y="{axis[1]:.4f}" z="{axis[2]:.4f}" angle="{d.u(-180, 180):.1f}"/>'
+    tr = f'<translate x="{centre[0]:.4g}" y="{centre[1]:.4g}" z="{centre[2]:.4g}"/>'
+    return f'<transform name="to_world">{sc}{rot}{tr}</transform>'
+
+
+def texture(d: Draft, name: str) -> str:
+    if d.chance(0.5):
+        d.files["tex.png"] = texture_image(d.rng)
+        filt = d.pick(("bilinear", "nearest"))
+        wrap = d.pick(("repeat", "mirror", "clamp"))
+        s = d.u(1, 2.5)
+        return (
+            f'<texture type="bitmap" name="{name}"><string name="filename" value="tex.png"/>'
+            f'<string name="filter_type" value="{filt}"/><string name="wrap_mode" value="{wrap}"/>'
+            f'<transform name="to_uv"><scale x="{s:.3g}" y="{s:.3g}"/></transform></texture>'
+        )
+    s = int(d.rng.integers(2, 6))
+    return (
+        f'<texture type="checkerboard" name="{name}"><rgb name="color0" value="{_colour(d)}"/>'
+        f'<rgb name="color1" value="{_colour(d)}"/><transform name="to_uv"><scale x="{s}" y="{s}"/></transform></texture>'
+    )
+
+
+def metal(d: Draft) -> str:
+    if d.chance(0.6):
+        return f'<string name="material" value="{d.pick(PRESETS)}"/>'
+    eta = [d.u(0.1, 1.5) for _ in range(3)]
+    k = [d.u(1.5, 4.5) for _ in range(3)]
+    return f'<rgb name="eta" value="{_rgb(eta)}"/><rgb name="k" value="{_rgb(k)}"/>'
+
+
+def rough(d: Draft) -> str:
+    dist = d.pick(("beckmann", "ggx"))
+    return f'<string name="distribution" value="{dist}"/><float name="alpha" value="{d.u(0.08, 0.5):.3g}"/>'
+
+
+def ior(d: Draft) -> str:
+    if d.chance(0.5):
+        return f'<string name="int_ior" value="{d.pick(IORS)}"/>'
+    return f'<float name="int_ior" value="{d.u(1.3, 1.8):.3g}"/>'
+
+
+def bsdf(d: Draft, shape: str) -> str:
+    """A random BSDF for a shape of kind ``shape`` (textures only where the uvs agree)."""
+    kinds = ["diffuse", "diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric", "plastic", "roughplastic"]
+    if shape in ("rectangle", "disk"):
+        kinds.append("thindielectric")
+    kind = d.pick(kinds)
+    if kind == "diffuse":
+        refl = (
+            texture(d, "reflectance")
+            if shape in UV_SHAPES and d.chance(0.4)
+            else f'<rgb name="reflectance" value="{_colour(d)}"/>'
+        )
+        body = f'<bsdf type="diffuse">{refl}</bsdf>'
+    elif kind == "conductor":
+        body = f'<bsdf type="conductor">{metal(d)}</bsdf>'
+    elif kind == "roughconductor":
+        body = f'<bsdf type="roughconductor">{metal(d)}{rough(d)}</bsdf>'
+    elif kind == "dielectric":
+        body = f'<bsdf type="dielectric">{ior(d)}</bsdf>'
+    elif kind == "roughdielectric":
+        body = f'<bsdf type="roughdielectric">{ior(d)}{rough(d)}</bsdf>'
+    elif kind == "thindielectric":
+        body = f'<bsdf type="thindielectric">{ior(d)}</bsdf>'
+    else:
+        nl = str(d.chance(0.3)).lower()
+        extra = rough(d) if kind == "roughplastic" else ""
+        body = (
+            f'<bsdf type="{kind}"><rgb name="diffuse_reflectance" value="{_colour(d)}"/>'
+            f'<boolean name="nonlinear" value="{nl}"/>{ior(d)}{extra}</bsdf>'
+        )
+    if kind in ("diffuse", "conductor", "roughconductor", "plastic", "roughplastic") and d.chance(0.3):
+        body = f'<bsdf type="twosided">{body}</bsdf>'
+    d.notes.append(f"{shape}:{kind}{'(2s)' if 'twosided' in body else ''}")
+    return body
+
+
+def shape(d: Draft, centre: tuple[float, float, float], size: float) -> str:
+    kind = d.pick(("sphere", "cube", "rectangle", "disk", "obj", "ply"))
+    head = {"obj": '<string name="filename" value="ball.obj"/>', "ply": '<string name="filename" value="prism.ply"/>'}
+    if kind == "obj":
+        d.files["ball.obj"] = uv_sphere_obj().encode()
+    if kind == "ply":
+        d.files["prism.ply"] = prism_ply().encode()
+    flip = '<boolean name="flip_normals" value="true"/>' if kind in ("rectangle", "disk") and d.chance(0.2) else ""
+    return f'<shape type="{kind}">{head.get(kind, "")}{flip}{transform(d, kind, centre, size)}{bsdf(d, kind)}</shape>'
+
+
+def emitter(d: Draft, kind: str) -> str:
+    d.notes.append(f"emitter:{kind}")
+    if kind == "area":
+        w, h, y = d.u(0.5, 1.5), d.u(0.5, 1.5), d.u(3, 4.5)
+        x, z = d.u(-1, 1), d.u(-1, 1)
+        r = d.u(4, 10) / (w * h)
+        return (
+            f'<shape type="rectangle"><transform name="to_world"><scale x="{w:.3g}" y="{h:.3g}"/>'
+            f'<rotate x="1" angle="90"/><translate x="{x:.3g}" y="{y:.3g}" z="{z:.3g}"/></transform>'
+            f'<emitter type="area"><rgb name="radiance" value="{_rgb([r * d.u(0.7, 1) for _ in range(3)])}"/></emitter></shape>'
+        )
+    if kind == "point":
+        p = (d.u(-2, 2), d.u(2, 4), d.u(-2, 2))
+        i = d.u(8, 25)
+        return (
+            f'<emitter type="point"><point name="position" x="{p[0]:.3g}" y="{p[1]:.3g}" z="{p[2]:.3g}"/>'
+            f'<rgb name="intensity" value="{_rgb([i * d.u(0.7, 1) for _ in range(3)])}"/></emitter>'
+        )
+    if kind == "spot":
+        p = (d.u(-3, 3), d.u(2.5, 4.5), d.u(-3, 3))
+        cut = d.u(20, 45)
+        i = d.u(20, 60)
+        return (
+            f'<emitter type="spot"><transform name="to_world"><lookat origin="{_rgb(p)}" target="{d.u(-0.5, 0.5):.3g}, 0, '
+            f'{d.u(-0.5, 0.5):.3g}" up="0, 1, 0"/></transform><rgb name="intensity" value="{_rgb([i] * 3)}"/>'
+            f'<float name="cutoff_angle" value="{cut:.3g}"/><float name="beam_width" value="{cut * d.u(0.4, 0.9):.3g}"/></emitter>'
+        )
+    if kind == "directional":
+        v = (d.u(-1, 1), -d.u(0.5, 1.5), d.u(-1, 1))
+        return (
+            f'<emitter type="directional"><vector name="direction" x="{v[0]:.3g}" y="{v[1]:.3g}" z="{v[2]:.3g}"/>'
+            f'<rgb name="irradiance" value="{_rgb([d.u(1, 3)] * 3)}"/></emitter>'
+        )
+    if kind == "constant":
+        return f'<emitter type="constant"><rgb name="radiance" value="{_colour(d, 0.2, 0.8)}"/></emitter>'
+    d.files["sky.exr"] = sky_image(d.rng)
+    return (
+        f'<emitter type="envmap"><string name="filename" value="sky.exr"/><float name="scale" value="{d.u(0.5, 1.5):.3g}"/>'
+        f'<transform name="to_world"><rotate y="1" angle="{d.u(0, 360):.1f}"/></transform></emitter>'
+    )
+
+
+def sensor(d: Draft, spp: int, width: int, height: int) -> str:
+    ang, dist, h = d.u(0, 2 * math.pi), d.u(4.5, 6.5), d.u(1.2, 3.5)
+    origin = (dist * math.cos(ang), h, dist * math.sin(ang))
+    target = (d.u(-0.3, 0.3), d.u(0.2, 0.6), d.u(-0.3, 0.3))
+    kind = "thinlens" if d.chance(0.3) else "perspective"
+    axis = d.pick(("x", "y", "diagonal", "smaller", "larger"))
+    lens = ""
+    if kind == "thinlens":
+        focus = math.dist(origin, target) * d.u(0.9, 1.1)
+        lens = f'<float name="aperture_radius" value="{d.u(0.01, 0.08):.3g}"/><float name="focus_distance" value="{focus:.4g}"/>'
+    filt = '<rfilter type="box"/>' if d.chance(0.5) else f'<rfilter type="gaussian"><float name="stddev" value="{d.u(0.3, 0.6):.3g}"/></rfilter>'
+    d.notes.append(f"{kind}/{axis}/{'box' if 'box' in filt else 'gaussian'}")
+    return (
+        f'<sensor type="{kind}"><float name="fov" value="{d.u(35, 60):.3g}"/><string name="fov_axis" value="{axis}"/>'
+        f'<float name="near_clip" value="{d.u(0.01, 0.5):.3g}"/>{lens}'
+        f'<transform name="to_world"><lookat origin="{_rgb(origin)}" target="{_rgb(target)}" up="0, 1, 0"/></transform>'
+        f'<sampler type="independent"><integer name="sample_count" value="{spp}"/><integer name="seed" value="$seed"/></sampler>'
+        f'<film type="hdrfilm"><integer name="width" value="{width}"/><integer name="height" value="{height}"/>{filt}</film></sensor>'
+    )
+
+
+def generate(seed: int, spp: int) -> Draft:
+    """Scene ``seed``: the XML (``draft.parts`` joined by `xml_text`) and the files it names."""
+    d = Draft(np.random.default_rng(seed))
+    width, height = d.pick(((64, 64), (96, 64)))
+    depth = d.pick((2, 3, 4, 6, 8, 8, 12))
+    rr = d.pick((1, 3, 5, 5, 100))
+    d.notes.append(f"depth{depth}/rr{rr}")
+    d.parts.append(
+        f'<integrator type="path"><integer name="max_depth" value="{depth}"/><integer name="rr_depth" value="{rr}"/></integrator>'
+    )
+    d.parts.append(sensor(d, spp, width, height))
+    floor = f'<rgb name="reflectance" value="{_colour(d, 0.3, 0.8)}"/>' if d.chance(0.6) else texture(d, "reflectance")
+    d.parts.append(
+        '<shape type="rectangle"><transform name="to_world"><scale value="3"/><rotate x="1" angle="-90"/></transform>'
+        f'<bsdf type="diffuse">{floor}</bsdf></shape>'
+    )
+    for _ in range(int(d.rng.integers(2, 5))):
+        size = d.u(0.3, 0.6)
+        d.parts.append(shape(d, (d.u(-1.3, 1.3), size * d.u(0.8, 1.6), d.u(-1.3, 1.3)), size))
+    emitters = ("area", "area", "point", "spot", "directional", "constant", "envmap")
+    first = d.pick(emitters)
+    d.parts.append(emitter(d, first))
+    if d.chance(0.5):
+        second = d.pick([e for e in emitters if e != first and not (e in ("constant", "envmap") and first in ("constant", "envmap"))])
+        d.parts.append(emitter(d, second))
+    return d
+
+
+def xml_text(d: Draft) -> str:
+    body = "\n    ".join(d.parts)
+    return f'<scene version="3.0.0">\n    <default name="seed" value="0"/>\n    {body}\n</scene>\n'
+
+
+def write_scene(d: Draft, folder: Path) -> Path:
+    import OpenImageIO as oiio
+
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, data in d.files.items():
+        if isinstance(data, bytes):
+            (folder / name).write_bytes(data)
+            continue
+        img = data
+        if name.endswith(".png"):
+            img = np.clip(img, 0, 1) ** (1 / 2.2)  # roughly sRGB-encoded; both renderers decode the same bytes
+            spec = oiio.ImageSpec(img.shape[1], img.shape[0], 3, oiio.UINT8)
+            out = oiio.ImageOutput.create(str(folder / name))
+            out.open(str(folder / name), spec)
+            out.write_image((img * 255 + 0.5).astype(np.uint8))
+        else:
+            spec = oiio.ImageSpec(img.shape[1], img.shape[0], 3, oiio.FLOAT)
+            out = oiio.ImageOutput.create(str(folder / name))
+            out.open(str(folder / name), spec)
+            out.write_image(img)
+        out.close()
+    path = folder / "scene.xml"
+    path.write_text(xml_text(d))
+    return path
+
+
+# ---------------------------------------------------------------- renders and comparison
+
+
+def render_mitsuba(path: Path, spp: int, seed: int, variant: str) -> np.ndarray:
+    import mitsuba as mi
+
+    mi.set_variant(variant)
+    scene = mi.load_file(str(path))
+    return np.array(mi.render(scene, spp=spp, seed=seed), dtype=np.float64)[..., :3]
+
+
+def render_ours(path: Path, spp: int, seed: int, folder: Path) -> tuple[np.ndarray, list[str]]:
+    from service.importers import Options, import_path, write_imported
+    from service.scene import validate_scene
+    from worker.assets import AssetSource
+    from worker.render import render_frame
+
+    result, source = import_path(path, options=Options(spp=spp, defines={"seed": str(seed)}))
+    write_imported(result, source, folder / "scene.json")
+    image, _ = render_frame(validate_scene(result.scene), AssetSource(base_dir=folder))
+    return image.rgba[..., :3].astype(np.float64), list(result.warnings)
+
+
+def _blocks(a: np.ndarray, k: int = 8) -> np.ndarray:
+    h, w, c = a.shape
+    return a[: h // k * k, : w // k * k].reshape(h // k, k, w // k, k, c).mean(axis=(1, 3))
+
+
+def compare(ours: list[np.ndarray], theirs: list[np.ndarray]) -> dict:
+    """Means and 8×8 blocks of the two-seed averages, against the seed-to-seed noise of each renderer.
+
+    With d = seed 0 − seed 1, the average of two seeds has variance var(d)/4, so (ours − Mitsuba) of the averages
+    has variance (var(d_ours) + var(d_mitsuba))/4: `blocks_ratio` is the rms of the blocks' (ours − Mitsuba) over
+    that noise (≈ 1 when they agree), `mean_sigma` the channel means' difference in its standard deviations."""
+    o, m = (ours[0] + ours[1]) / 2, (theirs[0] + theirs[1]) / 2
+    bo, bm = _blocks(o), _blocks(m)
+    do, dm = _blocks(ours[0] - ours[1]), _blocks(theirs[0] - theirs[1])
+    soft = 0.05 * max(float(m.mean()), 1e-3)  # the softening of relative block errors, 5 % of the image's level
+    rel = lambda x: x / (bm + soft)  # noqa: E731
+    noise = np.sqrt((rel(do) ** 2 + rel(dm) ** 2).mean() / 4)
+    err = np.sqrt((rel(bo - bm) ** 2).mean())
+    n_blocks = bo.shape[0] * bo.shape[1]
+    mo, mm = o.mean(axis=(0, 1)), m.mean(axis=(0, 1))
+    sigma = np.sqrt(((do**2 + dm**2) / 4).sum(axis=(0, 1))) / n_blocks
+    return {
+        "means_ours": mo.tolist(),
+        "means_mitsuba": mm.tolist(),
+        "means_ratio": (mo / np.maximum(mm, 1e-9)).tolist(),
+        "mean_sigma": (np.abs(mo - mm) / np.maximum(sigma, 1e-9)).tolist(),
+        "blocks_rel_rms": float(err),
+        "blocks_noise_rms": float(noise),
+        "blocks_ratio": float(err / max(noise, 1e-9)),
+        "worst_block": float(np.abs(rel(bo - bm)).max()),
+        "noise_ours_rel": float(np.sqrt((rel(do) ** 2).mean())),
+        "noise_mitsuba_rel": float(np.sqrt((rel(dm) ** 2).mean())),
+    }
+
+
+def flagged(c: dict) -> bool:
+    means = any(abs(r - 1) > 0.005 and s > 5 for r, s in zip(c["means_ratio"], c["mean_sigma"], strict=True))
+    return means or c["blocks_ratio"] > 2.5
+
+
+def run_one(index: int, seed: int, args) -> dict:
+    folder = Path(args.out) / f"fuzz_{index:04d}"
+    d = generate(seed, args.spp)
+    path = write_scene(d, folder)
+    t0 = time.perf_counter()
+    theirs = [render_mitsuba(path, args.spp, s, args.variant) for s in (0, 1)]
+    t1 = time.perf_counter()
+    ours, warnings = [], []
+    for s in (0, 1):
+        img, warnings = render_ours(path, args.spp, s, folder / f"clfarm_{s}")
+        ours.append(img)
+    t2 = time.perf_counter()
+    _write_exr(folder / "mitsuba.exr", (theirs[0] + theirs[1]) / 2)
+    _write_exr(folder / "clfarm.exr", (ours[0] + ours[1]) / 2)
+    c = compare(ours, theirs)
+    c.update(index=index, seed=seed, notes=d.notes, warnings=warnings, mitsuba_s=t1 - t0, clfarm_s=t2 - t1, flag=flagged(c))
+    return c
+
+
+def _write_exr(path: Path, img: np.ndarray) -> None:
+    import OpenImageIO as oiio
+
+    spec = oiio.ImageSpec(img.shape[1], img.shape[0], 3, oiio.FLOAT)
+    out = oiio.ImageOutput.create(str(path))
+    out.open(str(path), spec)
+    out.write_image(img.astype(np.float32))
+    out.close()
+
+
+def line(c: dict) -> str:
+    ratio = "/".join(f"{r:.4f}" for r in c["means_ratio"])
+    sig = "/".join(f"{s:.1f}" for s in c["mean_sigma"])
+    return (
+        f"{'FLAG' if c['flag'] else 'ok  '} #{c['index']:3d} seed {c['seed']}: means {ratio} ({sig} σ), "
+        f"blocks {c['blocks_rel_rms']:.4f} vs noise {c['blocks_noise_rms']:.4f} (×{c['blocks_ratio']:.2f}), "
+        f"worst {c['worst_block']:.3f}; {' '.join(c['notes'])}"
+        + (f"; warnings: {c['warnings']}" if c["warnings"] else "")
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--count", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=1000)
+    ap.add_argument("--out", default="/tmp/clfarm-fuzz")
+    ap.add_argument("--spp", type=int, default=256)
+    ap.add_argument("--variant", default="scalar_rgb", help="scalar_rgb or llvm_ad_rgb")
+    ap.add_argument("--only", default=None, help="indices to run, comma separated")
+    args = ap.parse_args()
+    if args.variant.startswith("llvm"):
+        os.environ.setdefault("DRJIT_LIBLLVM_PATH", "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1")
+    indices = [int(i) for i in args.only.split(",")] if args.only else list(range(args.count))
+    results = []
+    for i in indices:
+        try:
+            c = run_one(i, args.seed + i, args)
+        except Exception as e:  # a refused import or a Mitsuba error is a finding too: report it, go on
+            c = {"index": i, "seed": args.seed + i, "error": f"{type(e).__name__}: {e}", "flag": True}
+            print(f"ERR  #{i:3d} seed {args.seed + i}: {c['error']}", flush=True)
+        else:
+            print(line(c), flush=True)
+        results.append(c)
+    out = Path(args.out) / "results.json"
+    out.write_text(json.dumps(results, indent=1))
+    print(f"{sum(bool(c['flag']) for c in results)} of {len(results)} flagged; {out}")
+
+
+if __name__ == "__main__":
+    main()
