@@ -31,8 +31,8 @@ from pathlib import Path
 import numpy as np
 
 UV_SHAPES = ("rectangle", "disk", "obj", "ply")  # uvs that Mitsuba and clfarm share (docs/import.md)
-PRESETS = ("Au", "Ag", "Cu", "Al", "Cr", "Ni", "W")
-IORS = ("bk7", "water", "diamond", "acrylic glass", "polycarbonate")
+PRESETS = ("Au", "Ag", "Cu", "Al", "Cr", "Ni_palik", "W")
+IORS = ("bk7", "water", "diamond", "acrylic glass", "pet")
 
 
 @dataclass
@@ -42,6 +42,7 @@ class Draft:
     rng: np.random.Generator
     parts: list[str] = field(default_factory=list)
     files: dict[str, bytes | np.ndarray] = field(default_factory=dict)
+    wide: bool = False  # the second round's plugins and parameters too (seeds from 2000: `generate`)
     notes: list[str] = field(default_factory=list)
 
     def u(self, lo: float, hi: float) -> float:
@@ -164,15 +165,17 @@ def texture(d: Draft, name: str) -> str:
         filt = d.pick(("bilinear", "nearest"))
         wrap = d.pick(("repeat", "mirror", "clamp"))
         s = d.u(1, 2.5)
+        shift = f'<translate x="{d.u(-0.5, 0.5):.3g}" y="{d.u(-0.5, 0.5):.3g}"/>' if d.wide and d.chance(0.5) else ""
         return (
             f'<texture type="bitmap" name="{name}"><string name="filename" value="tex.png"/>'
             f'<string name="filter_type" value="{filt}"/><string name="wrap_mode" value="{wrap}"/>'
-            f'<transform name="to_uv"><scale x="{s:.3g}" y="{s:.3g}"/></transform></texture>'
+            f'<transform name="to_uv"><scale x="{s:.3g}" y="{s:.3g}"/>{shift}</transform></texture>'
         )
     s = int(d.rng.integers(2, 6))
+    shift = f'<translate x="{d.u(-0.5, 0.5):.3g}" y="{d.u(-0.5, 0.5):.3g}"/>' if d.wide and d.chance(0.5) else ""
     return (
         f'<texture type="checkerboard" name="{name}"><rgb name="color0" value="{_colour(d)}"/>'
-        f'<rgb name="color1" value="{_colour(d)}"/><transform name="to_uv"><scale x="{s}" y="{s}"/></transform></texture>'
+        f'<rgb name="color1" value="{_colour(d)}"/><transform name="to_uv"><scale x="{s}" y="{s}"/>{shift}</transform></texture>'
     )
 
 
@@ -184,15 +187,29 @@ def metal(d: Draft) -> str:
     return f'<rgb name="eta" value="{_rgb(eta)}"/><rgb name="k" value="{_rgb(k)}"/>'
 
 
-def rough(d: Draft) -> str:
+def rough(d: Draft, shape: str) -> str:
     dist = d.pick(("beckmann", "ggx"))
-    return f'<string name="distribution" value="{dist}"/><float name="alpha" value="{d.u(0.08, 0.5):.3g}"/>'
+    if d.wide and shape in UV_SHAPES and d.chance(0.2):  # a checkerboard alpha (docs/import.md: exact)
+        a0, a1 = d.u(0.05, 0.2), d.u(0.3, 0.6)
+        alpha = (
+            f'<texture type="checkerboard" name="alpha"><rgb name="color0" value="{a0:.3g}"/><rgb name="color1" value="{a1:.3g}"/>'
+            f'<transform name="to_uv"><scale x="3" y="3"/></transform></texture>'
+        )
+        d.notes.append("alpha-checks")
+    else:
+        alpha = f'<float name="alpha" value="{d.u(0.08, 0.5):.3g}"/>'
+    return f'<string name="distribution" value="{dist}"/>{alpha}'
+
+
+def tint(d: Draft, name: str) -> str:
+    return f'<rgb name="{name}" value="{_colour(d, 0.5, 1.0)}"/>' if d.wide and d.chance(0.3) else ""
 
 
 def ior(d: Draft) -> str:
+    ext = f'<float name="ext_ior" value="{d.u(1.0, 1.2):.3g}"/>' if d.wide and d.chance(0.2) else ""
     if d.chance(0.5):
-        return f'<string name="int_ior" value="{d.pick(IORS)}"/>'
-    return f'<float name="int_ior" value="{d.u(1.3, 1.8):.3g}"/>'
+        return f'<string name="int_ior" value="{d.pick(IORS)}"/>{ext}'
+    return f'<float name="int_ior" value="{d.u(1.3, 1.8):.3g}"/>{ext}'
 
 
 def bsdf(d: Draft, shape: str) -> str:
@@ -209,21 +226,21 @@ def bsdf(d: Draft, shape: str) -> str:
         )
         body = f'<bsdf type="diffuse">{refl}</bsdf>'
     elif kind == "conductor":
-        body = f'<bsdf type="conductor">{metal(d)}</bsdf>'
+        body = f'<bsdf type="conductor">{metal(d)}{tint(d, "specular_reflectance")}</bsdf>'
     elif kind == "roughconductor":
-        body = f'<bsdf type="roughconductor">{metal(d)}{rough(d)}</bsdf>'
+        body = f'<bsdf type="roughconductor">{metal(d)}{rough(d, shape)}{tint(d, "specular_reflectance")}</bsdf>'
     elif kind == "dielectric":
         body = f'<bsdf type="dielectric">{ior(d)}</bsdf>'
     elif kind == "roughdielectric":
-        body = f'<bsdf type="roughdielectric">{ior(d)}{rough(d)}</bsdf>'
+        body = f'<bsdf type="roughdielectric">{ior(d)}{rough(d, shape)}</bsdf>'
     elif kind == "thindielectric":
         body = f'<bsdf type="thindielectric">{ior(d)}</bsdf>'
     else:
         nl = str(d.chance(0.3)).lower()
-        extra = rough(d) if kind == "roughplastic" else ""
+        extra = rough(d, shape) if kind == "roughplastic" else ""
         body = (
             f'<bsdf type="{kind}"><rgb name="diffuse_reflectance" value="{_colour(d)}"/>'
-            f'<boolean name="nonlinear" value="{nl}"/>{ior(d)}{extra}</bsdf>'
+            f'<boolean name="nonlinear" value="{nl}"/>{ior(d)}{extra}{tint(d, "specular_reflectance")}</bsdf>'
         )
     if kind in ("diffuse", "conductor", "roughconductor", "plastic", "roughplastic") and d.chance(0.3):
         body = f'<bsdf type="twosided">{body}</bsdf>'
@@ -238,8 +255,18 @@ def shape(d: Draft, centre: tuple[float, float, float], size: float) -> str:
         d.files["ball.obj"] = uv_sphere_obj().encode()
     if kind == "ply":
         d.files["prism.ply"] = prism_ply().encode()
-    flip = '<boolean name="flip_normals" value="true"/>' if kind in ("rectangle", "disk") and d.chance(0.2) else ""
-    return f'<shape type="{kind}">{head.get(kind, "")}{flip}{transform(d, kind, centre, size)}{bsdf(d, kind)}</shape>'
+    flippable = ("rectangle", "disk") if not d.wide else ("rectangle", "disk", "cube", "obj", "ply", "sphere")
+    flip = '<boolean name="flip_normals" value="true"/>' if kind in flippable and d.chance(0.2) else ""
+    if flip:
+        d.notes.append("flipped")
+    place = transform(d, kind, centre, size)
+    if kind == "sphere" and d.wide and d.chance(0.5):  # Mitsuba's own centre and radius
+        place = f'<point name="center" x="{centre[0]:.4g}" y="{centre[1]:.4g}" z="{centre[2]:.4g}"/><float name="radius" value="{size:.4g}"/>'
+    glow = ""
+    if d.wide and d.chance(0.15):  # the object emits too (an area emitter on it)
+        glow = f'<emitter type="area"><rgb name="radiance" value="{_colour(d, 0.5, 3)}"/></emitter>'
+        d.notes.append(f"{kind}:emits")
+    return f'<shape type="{kind}">{head.get(kind, "")}{flip}{place}{bsdf(d, kind)}{glow}</shape>'
 
 
 def emitter(d: Draft, kind: str) -> str:
@@ -294,11 +321,14 @@ def sensor(d: Draft, spp: int, width: int, height: int) -> str:
     if kind == "thinlens":
         focus = math.dist(origin, target) * d.u(0.9, 1.1)
         lens = f'<float name="aperture_radius" value="{d.u(0.01, 0.08):.3g}"/><float name="focus_distance" value="{focus:.4g}"/>'
+    near = d.u(0.01, 0.5) if not (d.wide and d.chance(0.25)) else math.dist(origin, target) * d.u(0.6, 0.9)
+    if near > 1:
+        d.notes.append(f"near{near:.2g}")
     filt = '<rfilter type="box"/>' if d.chance(0.5) else f'<rfilter type="gaussian"><float name="stddev" value="{d.u(0.3, 0.6):.3g}"/></rfilter>'
     d.notes.append(f"{kind}/{axis}/{'box' if 'box' in filt else 'gaussian'}")
     return (
         f'<sensor type="{kind}"><float name="fov" value="{d.u(35, 60):.3g}"/><string name="fov_axis" value="{axis}"/>'
-        f'<float name="near_clip" value="{d.u(0.01, 0.5):.3g}"/>{lens}'
+        f'<float name="near_clip" value="{near:.3g}"/>{lens}'
         f'<transform name="to_world"><lookat origin="{_rgb(origin)}" target="{_rgb(target)}" up="0, 1, 0"/></transform>'
         f'<sampler type="independent"><integer name="sample_count" value="{spp}"/><integer name="seed" value="$seed"/></sampler>'
         f'<film type="hdrfilm"><integer name="width" value="{width}"/><integer name="height" value="{height}"/>{filt}</film></sensor>'
@@ -307,9 +337,9 @@ def sensor(d: Draft, spp: int, width: int, height: int) -> str:
 
 def generate(seed: int, spp: int) -> Draft:
     """Scene ``seed``: the XML (``draft.parts`` joined by `xml_text`) and the files it names."""
-    d = Draft(np.random.default_rng(seed))
+    d = Draft(np.random.default_rng(seed), wide=seed >= 2000)
     width, height = d.pick(((64, 64), (96, 64)))
-    depth = d.pick((2, 3, 4, 6, 8, 8, 12))
+    depth = d.pick((2, 3, 4, 6, 8, 8, 12) if not d.wide else (1, 2, 3, 5, 8, 12, -1))
     rr = d.pick((1, 3, 5, 5, 100))
     d.notes.append(f"depth{depth}/rr{rr}")
     d.parts.append(
