@@ -187,9 +187,9 @@ def metal(d: Draft) -> str:
     return f'<rgb name="eta" value="{_rgb(eta)}"/><rgb name="k" value="{_rgb(k)}"/>'
 
 
-def rough(d: Draft, shape: str) -> str:
+def rough(d: Draft, shape: str, textured: bool = True) -> str:
     dist = d.pick(("beckmann", "ggx"))
-    if d.wide and shape in UV_SHAPES and d.chance(0.2):  # a checkerboard alpha (docs/import.md: exact)
+    if d.wide and shape in UV_SHAPES and d.chance(0.2) and textured:  # a checkerboard alpha (docs/import.md: exact)
         a0, a1 = d.u(0.05, 0.2), d.u(0.3, 0.6)
         alpha = (
             f'<texture type="checkerboard" name="alpha"><rgb name="color0" value="{a0:.3g}"/><rgb name="color1" value="{a1:.3g}"/>'
@@ -237,7 +237,7 @@ def bsdf(d: Draft, shape: str) -> str:
         body = f'<bsdf type="thindielectric">{ior(d)}</bsdf>'
     else:
         nl = str(d.chance(0.3)).lower()
-        extra = rough(d, shape) if kind == "roughplastic" else ""
+        extra = rough(d, shape, textured=False) if kind == "roughplastic" else ""
         body = (
             f'<bsdf type="{kind}"><rgb name="diffuse_reflectance" value="{_colour(d)}"/>'
             f'<boolean name="nonlinear" value="{nl}"/>{ior(d)}{extra}{tint(d, "specular_reflectance")}</bsdf>'

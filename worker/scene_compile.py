@@ -1058,7 +1058,7 @@ def camera_vectors(scene: Scene, ends: Ends | Literal[False] = False) -> dict:
     """The camera's kernel arguments (CAMERA_PARAMS; kernels/camera/camera.cl): the pinhole
     frame (right and up scaled by aspect tan(fov_y/2) and tan(fov_y/2), forward unit) for
     perspective and thin-lens cameras, the film's half extents in world units for an
-    orthographic one; its type code and lens (aperture radius, focus distance); its motion over
+    orthographic one; its type code and lens (aperture radius, focus distance, near clip); its motion over
     the shutter (``ends``: worker.motion_blur.shutter_steps(scene) if already evaluated)."""
     cam, film = scene.camera, scene.film
     right, up, back = cam.basis()
@@ -1074,6 +1074,7 @@ def camera_vectors(scene: Scene, ends: Ends | Literal[False] = False) -> dict:
         return np.array([v[0], v[1], v[2], 0.0], np.float32)
 
     lens = (float(cam.aperture_radius or 0.0), cam.focus_depth(), 0.0, 0.0) if cam.type == "thin_lens" else (0.0, 0.0, 0.0, 0.0)
+    lens = (lens[0], lens[1], float(cam.near), 0.0)  # primary rays start on the near plane (camera/camera.cl)
     return {
         "origin": f4(cam.eye),
         "right": f4(right * sx),

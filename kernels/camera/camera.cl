@@ -7,9 +7,13 @@
 //   CAMERA_PERSPECTIVE   the pinhole (camera/pinhole.cl): right and up pre-scaled
 //                        by aspect tan(fov_y/2) and tan(fov_y/2)
 //   CAMERA_THIN_LENS     the pinhole's frame and a lens (camera/thin_lens.cl):
-//                        cam_lens = (aperture radius, focus distance, 0, 0)
+//                        cam_lens = (aperture radius, focus distance, near clip, 0)
 //   CAMERA_ORTHOGRAPHIC  parallel rays (camera/orthographic.cl): right and up are
 //                        the film's half extents in world units
+// Every type's primary ray starts on the near plane: the point of the ray from the
+// lens (or film, orthographic) at depth near_clip along forward (cam_lens.z), as
+// Mitsuba's sensors do (ray.o += d near_clip / d_z), so geometry nearer than that
+// plane is cut away (camera_clip_near).
 // The lens sample of a thin lens comes from its own sampler dimension
 // (CAMERA_LENS_DIM, far past any path vertex's), a function of (seed, pixel,
 // sample index) only: tiled and untiled renders agree, and the path's other
@@ -33,7 +37,14 @@ inline Camera camera_of(float4 origin, float4 right, float4 up, float4 forward, 
     c.type = type;
     c.aperture_radius = lens.x;
     c.focus_distance = lens.y;
+    c.near_clip = lens.z;
     return c;
+}
+
+// The origin o of a primary ray of unit direction d moved onto the near plane: near along the
+// unit viewing direction fwd (Mitsuba: near_clip / d_z along d; d . fwd > 0 for every primary ray).
+inline lv3 camera_clip_near(lv3 o, lv3 d, lv3 fwd, float near) {
+    return near > 0.0f ? v3_madd(o, d, near / v3_dot(d, fwd)) : o;
 }
 
 inline lv2 camera_lens_sample(const Sampler* s) {
@@ -48,7 +59,9 @@ inline lv3 camera_primary(const Camera* c, lv2 film, const Sampler* smp, lv3* o)
         OrthoCamera oc;
         oc.origin = c->origin; oc.right = c->right; oc.up = c->up; oc.forward = normalize(c->forward);
         oc.inv_w = c->inv_w; oc.inv_h = c->inv_h;
-        return orthographic_ray(&oc, film, o);
+        lv3 d = orthographic_ray(&oc, film, o);
+        *o = camera_clip_near(*o, d, v3_uni(oc.forward), c->near_clip);
+        return d;
     }
     if (c->type == CAMERA_THIN_LENS && c->aperture_radius > 0.0f) {
         ThinLensCamera tl;
@@ -57,10 +70,13 @@ inline lv3 camera_primary(const Camera* c, lv2 film, const Sampler* smp, lv3* o)
         tl.lens_y = normalize(c->up);
         tl.aperture_radius = c->aperture_radius;
         tl.focus_distance = c->focus_distance;
-        return thin_lens_ray(&tl, film, camera_lens_sample(smp), o);
+        lv3 d = thin_lens_ray(&tl, film, camera_lens_sample(smp), o);
+        *o = camera_clip_near(*o, d, v3_uni(c->forward), c->near_clip);
+        return d;
     }
-    *o = v3_uni(c->origin);
-    return camera_direction(c, film);
+    lv3 d = camera_direction(c, film);
+    *o = camera_clip_near(v3_uni(c->origin), d, v3_uni(c->forward), c->near_clip);
+    return d;
 }
 
 // q = a / b for 0 <= a < 2^24 and b > 0 (the float quotient, corrected by one:

@@ -67,7 +67,7 @@ inline lv3 camera_primary_at(const Camera* c, const CameraMotion* m, lv2 film, l
     const lf fx = 2.0f * film.x * c->inv_w - 1.0f;
     const lf fy = 1.0f - 2.0f * film.y * c->inv_h;
     if (c->type == CAMERA_ORTHOGRAPHIC) {
-        *o = v3_add(v3_add(eye, v3_scale(right, sx * fx)), v3_scale(up, sy * fy));
+        *o = camera_clip_near(v3_add(v3_add(eye, v3_scale(right, sx * fx)), v3_scale(up, sy * fy)), g, g, c->near_clip);
         return g;
     }
     const lv3 d = v3_normalize(v3_add(v3_add(g, v3_scale(right, sx * fx)), v3_scale(up, sy * fy)));
@@ -80,9 +80,11 @@ inline lv3 camera_primary_at(const Camera* c, const CameraMotion* m, lv2 film, l
         const lv3 focus = v3_madd(eye, d, focus_distance / v3_dot(d, g));
         const lv2 disk = square_to_disk_concentric(camera_lens_sample(smp));
         const lv3 lens = v3_add(eye, v3_add(v3_scale(right, disk.x * aperture), v3_scale(up, disk.y * aperture)));
-        *o = v3_sel(lens_on, lens, eye);
-        return v3_sel(lens_on, v3_normalize(v3_sub(focus, lens)), d);
+        const lv3 dl = v3_sel(lens_on, v3_normalize(v3_sub(focus, lens)), d);
+        *o = camera_clip_near(v3_sel(lens_on, lens, eye), dl, g, c->near_clip);
+        return dl;
     }
+    *o = camera_clip_near(eye, d, g, c->near_clip);
     return d;
 }
 

@@ -22,6 +22,7 @@ typedef struct {
     int type;                 // a CAMERA_* code (camera/camera.cl)
     float aperture_radius;    // thin lens
     float focus_distance;
+    float near_clip;          // primary rays start on the plane near_clip along forward (camera/camera.cl)
 } Camera;
 
 // The camera and tile-pass arguments that every integrator kernel takes after the
@@ -32,7 +33,7 @@ inline Camera camera_make(float4 origin, float4 right, float4 up, float4 forward
     Camera c;
     c.origin = origin.xyz; c.right = right.xyz; c.up = up.xyz; c.forward = forward.xyz;
     c.inv_w = 1.0f / (float)w; c.inv_h = 1.0f / (float)h;
-    c.type = CAMERA_PERSPECTIVE; c.aperture_radius = 0.0f; c.focus_distance = 1.0f;
+    c.type = CAMERA_PERSPECTIVE; c.aperture_radius = 0.0f; c.focus_distance = 1.0f; c.near_clip = 0.0f;
     return c;
 }
 

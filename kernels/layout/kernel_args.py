@@ -84,7 +84,7 @@ CAMERA_PARAMS = Params(
         Param("film_w", "int"),
         Param("film_h", "int"),
         Param("cam_type", "int"),  # a CAMERA_* code (kernels/layout/cameras.py)
-        Param("cam_lens", "float4"),  # thin lens: (aperture radius, focus distance, 0, 0)
+        Param("cam_lens", "float4"),  # (thin lens: aperture radius, thin lens: focus distance, near clip, 0)
         # a camera that moves while the shutter is open (kernels/camera/camera_motion.cl): cam_moving is its
         # number of keys K >= 2 over the shutter (0: it holds still, and cam_keys is unused); cam_keys has 3
         # rows per key, at the times i / (K - 1) of the shutter: the eye (w: the vertical half-angle in
