@@ -556,6 +556,9 @@ __kernel void bdpt_trace(
     const SceneGeometry geo = scene_geometry(GEOMETRY_PARAMS_ARGS);
     SceneData sd = scene_data(SCENE_DATA_PARAMS_ARGS);
     Camera cam = CAMERA_OF_PARAMS();
+    // bdpt does not clip at the near plane: its light paths connect to the lens itself, so a clipped
+    // primary ray would disagree with them about what lies in front of the plane
+    cam.near_clip = 0.0f;
     const CameraMotion cam_motion = CAMERA_MOTION_OF_PARAMS();
     Sampler smp;
     float2 film;

@@ -368,7 +368,7 @@ __kernel void path_trace(
             const li first_hit = first & hit;
             if (lany(first_hit)) {
                 const lf z = LF(0.0f);
-                aov0 = v4(first_hit ? t * v3_dot(d, v3_uni(cam.forward)) * depth_scale : z, first_hit ? s.ns.x : z,
+                aov0 = v4(first_hit ? t * v3_dot(d, v3_uni(cam.forward)) * depth_scale + cam.near_clip : z, first_hit ? s.ns.x : z,
                           first_hit ? s.ns.y : z, first_hit ? s.ns.z : z);
             }
 

@@ -398,7 +398,7 @@ __kernel void photon_gather(
         float3 wo = -ray.d;
         if (depth == 0) {
             coverage = 1.0f;
-            aov0 = (float4)(hit.t * dot(ray.d, cam.forward), s.ns);
+            aov0 = (float4)(hit.t * dot(ray.d, cam.forward) + cam.near_clip, s.ns);  // the ray starts on the near plane
         }
         L += beta * surface_emission(&sd, &s, wo);
         Material m = material_load(sd.materials, s.material);

@@ -314,7 +314,7 @@ __kernel void volume_render(
             albedo += w * rgb;
             A += w;
             if (need_normal) {
-                aov0 = (float4)(t * depth_scale, n);
+                aov0 = (float4)(t * depth_scale + cam.near_clip, n);
                 depth_set = 1;
             }
             if (A >= termination) break;
@@ -330,7 +330,7 @@ __kernel void volume_render(
 #ifdef SCENE_MOTION
         surface_at_time(&sd, &s, hit.prim, time);  // a moving triangle's normals at the sample's time
 #endif
-        if (!depth_set) aov0 = (float4)(hit.t * depth_scale, s.ns);
+        if (!depth_set) aov0 = (float4)(hit.t * depth_scale + cam.near_clip, s.ns);  // from the near plane
         if (!terminated) {
             float3 a_s;
             // the pixel's ray cone where it meets the surface (texture level of detail)
