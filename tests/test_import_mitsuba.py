@@ -118,6 +118,17 @@ def test_approximations_warn_and_name_the_element(tmp_path):
     validate_scene(r.scene)
 
 
+def test_an_emitting_mesh_warns_that_mitsuba_emits_by_its_smooth_normals(tmp_path):
+    """bench/scene_fuzz.py found a smooth emitting OBJ 0.8 % brighter than Mitsuba's (Mitsuba's area emitter tests the
+    interpolated normal; with face_normals its render equals clfarm's): the importer says so; a rectangle is exact."""
+    (tmp_path / "tri.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1//1 2//1 3//1\n")
+    area = '<emitter type="area"><rgb name="radiance" value="1"/></emitter>'
+    r = _xml(f'<shape type="obj"><string name="filename" value="tri.obj"/>{area}</shape>', tmp_path)
+    assert any("interpolated vertex normal" in w and "s.xml line 2" in w for w in r.warnings), r.warnings
+    r = _xml(f'<shape type="rectangle">{area}</shape>', tmp_path)
+    assert not any("interpolated vertex normal" in w for w in r.warnings)
+
+
 def test_obj_shape_file_is_copied_and_ids_choose_the_camera(tmp_path):
     (tmp_path / "meshes").mkdir()
     (tmp_path / "meshes" / "tri.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")

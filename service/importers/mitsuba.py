@@ -186,6 +186,15 @@ class _MitsubaImport:
             if e.type != "area":
                 raise ImportRefused(f"{e.label()}: only an area emitter can be attached to a shape")
             out["emission"] = rgb(e, "radiance", 1.0, self.ctx)
+            if t in ("obj", "ply") and not obj.get("face_normals", False, ("boolean",)):
+                # bench/scene_fuzz.py: a smooth emitting ellipsoid's image 0.8 % brighter than Mitsuba's, equal to
+                # Mitsuba's own render of it with face_normals (docs/fuzz-references.md)
+                self.ctx.warn(
+                    e,
+                    "an area emitter on a mesh with smooth normals: Mitsuba emits only where the interpolated vertex "
+                    "normal faces the viewer, clfarm wherever the triangle does (the silhouette's light differs; exact "
+                    "on flat-shaded meshes)",
+                )
         if not bsdfs:
             # Mitsuba's default BSDF: one-sided diffuse 0.5, or black on an emitter (src/render/shape.cpp)
             grey = 0.0 if "emission" in out else 0.5
