@@ -436,6 +436,8 @@ class _MitsubaImport:
             self.ctx.warn(sensor, "to_world mirrors the image (negative determinant); clfarm renders it unmirrored")
         forward = forward / max(float(np.linalg.norm(forward)), 1e-30)
         near, far = sensor.number("near_clip", 0.01), sensor.number("far_clip", 10000.0)
+        if far < 10000.0:
+            self.ctx.warn(sensor, f"far_clip {far:g}: clfarm does not cut camera rays at the far plane (near_clip it does)")
         t = sensor.type
         base = {"eye": eye.tolist(), "target": (eye + forward).tolist(), "up": (up / np.linalg.norm(up)).tolist()}
         base.update(near=near, far=max(far, near * 2))
