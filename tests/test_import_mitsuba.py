@@ -131,12 +131,15 @@ def test_an_emitting_mesh_warns_that_mitsuba_emits_by_its_smooth_normals(tmp_pat
 
 def test_near_clip_carries_over_and_a_far_clip_warns(tmp_path):
     """near_clip is exact (the camera's rays start on the near plane: tests/test_camera_near_clip.py); clfarm does not
-    cut rays at the far plane, so a far_clip short of Mitsuba's default 10⁴ says so."""
+    cut rays at the far plane, so a far_clip that the scene reaches past says so (one beyond it is exact)."""
     lookat = '<transform name="to_world"><lookat origin="0,0,5" target="0,0,0" up="0,1,0"/></transform>'
     r = _xml(f'<sensor type="perspective"><float name="near_clip" value="2.5"/>{lookat}</sensor>', tmp_path)
     assert r.scene["camera"]["near"] == 2.5 and not any("far_clip" in w for w in r.warnings)
-    r = _xml(f'<sensor type="perspective"><float name="far_clip" value="50"/>{lookat}</sensor>', tmp_path)
+    cube = '<shape type="cube"><transform name="to_world"><translate z="-60"/></transform></shape>'
+    r = _xml(f'<sensor type="perspective"><float name="far_clip" value="50"/>{lookat}</sensor>{cube}', tmp_path)
     assert any("far_clip 50" in w for w in r.warnings)
+    r = _xml(f'<sensor type="perspective"><float name="far_clip" value="80"/>{lookat}</sensor>{cube}', tmp_path)
+    assert not any("far_clip" in w for w in r.warnings)
 
 
 def test_obj_shape_file_is_copied_and_ids_choose_the_camera(tmp_path):

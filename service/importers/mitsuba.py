@@ -262,6 +262,21 @@ class _MitsubaImport:
         out["material"] = {**m, "reflectance": [1.0, 1.0, 1.0]}
         out["vertex_colors"] = True
 
+    def _reaches_past(self, eye: np.ndarray, distance: float) -> bool:
+        """Whether a corner of the scene's box lies farther than ``distance`` from ``eye`` (a far plane may cut it)."""
+        self._mesh_bounds()
+        if self.bounds.empty():
+            return False
+        corners = np.array(
+            [
+                [x, y, z]
+                for x in self.bounds.lo[:1].tolist() + self.bounds.hi[:1].tolist()
+                for y in (self.bounds.lo[1], self.bounds.hi[1])
+                for z in (self.bounds.lo[2], self.bounds.hi[2])
+            ]
+        )
+        return bool(np.linalg.norm(corners - eye, axis=1).max() > distance)
+
     def _mesh_bounds(self) -> None:
         for uri, fmt, m in self.pending_meshes:
             try:
@@ -436,7 +451,7 @@ class _MitsubaImport:
             self.ctx.warn(sensor, "to_world mirrors the image (negative determinant); clfarm renders it unmirrored")
         forward = forward / max(float(np.linalg.norm(forward)), 1e-30)
         near, far = sensor.number("near_clip", 0.01), sensor.number("far_clip", 10000.0)
-        if far < 10000.0:
+        if far < 10000.0 and self._reaches_past(eye, far):
             self.ctx.warn(sensor, f"far_clip {far:g}: clfarm does not cut camera rays at the far plane (near_clip it does)")
         t = sensor.type
         base = {"eye": eye.tolist(), "target": (eye + forward).tolist(), "up": (up / np.linalg.norm(up)).tolist()}
