@@ -43,6 +43,7 @@ class Draft:
     parts: list[str] = field(default_factory=list)
     files: dict[str, bytes | np.ndarray] = field(default_factory=dict)
     wide: bool = False  # the second round's plugins and parameters too (seeds from 2000: `generate`)
+    wider: bool = False  # and the third's (seeds from 3000): camera roll, shared materials by id, tent filters, emitters by to_world
     notes: list[str] = field(default_factory=list)
 
     def u(self, lo: float, hi: float) -> float:
@@ -266,7 +267,10 @@ def shape(d: Draft, centre: tuple[float, float, float], size: float) -> str:
     if d.wide and d.chance(0.15):  # the object emits too (an area emitter on it)
         glow = f'<emitter type="area"><rgb name="radiance" value="{_colour(d, 0.5, 3)}"/></emitter>'
         d.notes.append(f"{kind}:emits")
-    return f'<shape type="{kind}">{head.get(kind, "")}{flip}{place}{bsdf(d, kind)}{glow}</shape>'
+    material = '<ref id="shared"/>' if d.wider and "shared" in d.files and d.chance(0.5) else None
+    if material:
+        d.notes.append(f"{kind}:shared")
+    return f'<shape type="{kind}">{head.get(kind, "")}{flip}{place}{material or bsdf(d, kind)}{glow}</shape>'
 
 
 def emitter(d: Draft, kind: str) -> str:
@@ -283,8 +287,11 @@ def emitter(d: Draft, kind: str) -> str:
     if kind == "point":
         p = (d.u(-2, 2), d.u(2, 4), d.u(-2, 2))
         i = d.u(8, 25)
+        where = f'<point name="position" x="{p[0]:.3g}" y="{p[1]:.3g}" z="{p[2]:.3g}"/>'
+        if d.wider and d.chance(0.5):
+            where = f'<transform name="to_world"><translate x="{p[0]:.3g}" y="{p[1]:.3g}" z="{p[2]:.3g}"/></transform>'
         return (
-            f'<emitter type="point"><point name="position" x="{p[0]:.3g}" y="{p[1]:.3g}" z="{p[2]:.3g}"/>'
+            f'<emitter type="point">{where}'
             f'<rgb name="intensity" value="{_rgb([i * d.u(0.7, 1) for _ in range(3)])}"/></emitter>'
         )
     if kind == "spot":
@@ -298,16 +305,20 @@ def emitter(d: Draft, kind: str) -> str:
         )
     if kind == "directional":
         v = (d.u(-1, 1), -d.u(0.5, 1.5), d.u(-1, 1))
+        way = f'<vector name="direction" x="{v[0]:.3g}" y="{v[1]:.3g}" z="{v[2]:.3g}"/>'
+        if d.wider and d.chance(0.5):  # Mitsuba's directional shines along to_world's +z
+            way = f'<transform name="to_world"><lookat origin="0, 0, 0" target="{_rgb(v)}" up="0, 1, 0"/></transform>'
         return (
-            f'<emitter type="directional"><vector name="direction" x="{v[0]:.3g}" y="{v[1]:.3g}" z="{v[2]:.3g}"/>'
+            f'<emitter type="directional">{way}'
             f'<rgb name="irradiance" value="{_rgb([d.u(1, 3)] * 3)}"/></emitter>'
         )
     if kind == "constant":
         return f'<emitter type="constant"><rgb name="radiance" value="{_colour(d, 0.2, 0.8)}"/></emitter>'
     d.files["sky.exr"] = sky_image(d.rng)
+    axis = "y" if not (d.wider and d.chance(0.5)) else d.pick(("x", "z"))
     return (
         f'<emitter type="envmap"><string name="filename" value="sky.exr"/><float name="scale" value="{d.u(0.5, 1.5):.3g}"/>'
-        f'<transform name="to_world"><rotate y="1" angle="{d.u(0, 360):.1f}"/></transform></emitter>'
+        f'<transform name="to_world"><rotate {axis}="1" angle="{d.u(0, 360):.1f}"/></transform></emitter>'
     )
 
 
@@ -324,12 +335,19 @@ def sensor(d: Draft, spp: int, width: int, height: int) -> str:
     near = d.u(0.01, 0.5) if not (d.wide and d.chance(0.25)) else math.dist(origin, target) * d.u(0.6, 0.9)
     if near > 1:
         d.notes.append(f"near{near:.2g}")
-    filt = '<rfilter type="box"/>' if d.chance(0.5) else f'<rfilter type="gaussian"><float name="stddev" value="{d.u(0.3, 0.6):.3g}"/></rfilter>'
-    d.notes.append(f"{kind}/{axis}/{'box' if 'box' in filt else 'gaussian'}")
+    up = "0, 1, 0" if not (d.wider and d.chance(0.5)) else _rgb((d.u(-0.5, 0.5), 1.0, d.u(-0.5, 0.5)))
+    if d.wider and d.chance(0.3):
+        filt = '<rfilter type="tent"/>'
+    elif d.chance(0.5):
+        filt = '<rfilter type="box"/>'
+    else:
+        filt = None
+    filt = filt if filt is not None else f'<rfilter type="gaussian"><float name="stddev" value="{d.u(0.3, 0.6):.3g}"/></rfilter>'
+    d.notes.append(f"{kind}/{axis}/{filt.split(chr(34))[1]}" + ("/roll" if up != "0, 1, 0" else ""))
     return (
         f'<sensor type="{kind}"><float name="fov" value="{d.u(35, 60):.3g}"/><string name="fov_axis" value="{axis}"/>'
         f'<float name="near_clip" value="{near:.3g}"/>{lens}'
-        f'<transform name="to_world"><lookat origin="{_rgb(origin)}" target="{_rgb(target)}" up="0, 1, 0"/></transform>'
+        f'<transform name="to_world"><lookat origin="{_rgb(origin)}" target="{_rgb(target)}" up="{up}"/></transform>'
         f'<sampler type="independent"><integer name="sample_count" value="{spp}"/><integer name="seed" value="$seed"/></sampler>'
         f'<film type="hdrfilm"><integer name="width" value="{width}"/><integer name="height" value="{height}"/>{filt}</film></sensor>'
     )
@@ -337,7 +355,7 @@ def sensor(d: Draft, spp: int, width: int, height: int) -> str:
 
 def generate(seed: int, spp: int) -> Draft:
     """Scene ``seed``: the XML (``draft.parts`` joined by `xml_text`) and the files it names."""
-    d = Draft(np.random.default_rng(seed), wide=seed >= 2000)
+    d = Draft(np.random.default_rng(seed), wide=seed >= 2000, wider=seed >= 3000)
     width, height = d.pick(((64, 64), (96, 64)))
     depth = d.pick((2, 3, 4, 6, 8, 8, 12) if not d.wide else (1, 2, 3, 5, 8, 12, -1))
     rr = d.pick((1, 3, 5, 5, 100))
@@ -351,6 +369,16 @@ def generate(seed: int, spp: int) -> Draft:
         '<shape type="rectangle"><transform name="to_world"><scale value="3"/><rotate x="1" angle="-90"/></transform>'
         f'<bsdf type="diffuse">{floor}</bsdf></shape>'
     )
+    if d.wider and d.chance(0.5):  # one material by id, referenced by some shapes
+        d.files["shared"] = b""  # a marker, not a file (write_scene skips it)
+        kind = d.pick(("diffuse", "roughplastic", "roughconductor"))
+        inner = {
+            "diffuse": f'<rgb name="reflectance" value="{_colour(d)}"/>',
+            "roughplastic": f'<rgb name="diffuse_reflectance" value="{_colour(d)}"/><float name="alpha" value="{d.u(0.1, 0.4):.3g}"/>',
+            "roughconductor": f'<string name="material" value="{d.pick(PRESETS)}"/><float name="alpha" value="{d.u(0.1, 0.4):.3g}"/>',
+        }[kind]
+        d.parts.append(f'<bsdf type="{kind}" id="shared">{inner}</bsdf>')
+        d.notes.append(f"shared:{kind}")
     for _ in range(int(d.rng.integers(2, 5))):
         size = d.u(0.3, 0.6)
         d.parts.append(shape(d, (d.u(-1.3, 1.3), size * d.u(0.8, 1.6), d.u(-1.3, 1.3)), size))
@@ -373,6 +401,8 @@ def write_scene(d: Draft, folder: Path) -> Path:
 
     folder.mkdir(parents=True, exist_ok=True)
     for name, data in d.files.items():
+        if name == "shared":
+            continue
         if isinstance(data, bytes):
             (folder / name).write_bytes(data)
             continue
@@ -497,6 +527,22 @@ def line(c: dict) -> str:
     )
 
 
+def summary(results: list[dict]) -> str:
+    """A markdown table of one run's results.json: every channel's mean ratio and the blocks' error over noise."""
+    ok = [c for c in results if "error" not in c]
+    ratios = np.array([c["means_ratio"] for c in ok])
+    blocks = np.array([c["blocks_ratio"] for c in ok])
+    dev = np.abs(ratios - 1).max(axis=1)
+    rows = [
+        "| scenes | rendered | flagged | mean ratio, median (worst) | means within 0.5 % | blocks / noise, median (worst) |",
+        "|---|---|---|---|---|---|",
+        f"| {len(results)} | {len(ok)} | {sum(bool(c['flag']) for c in results)} | {np.median(ratios):.4f} "
+        f"({1 + dev.max() * np.sign((ratios.ravel() - 1)[np.abs(ratios.ravel() - 1).argmax()]):.4f}) | "
+        f"{int((dev <= 0.005).sum())} | {np.median(blocks):.2f} ({blocks.max():.2f}) |",
+    ]
+    return "\n".join(rows)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--count", type=int, default=20)
@@ -505,7 +551,11 @@ def main() -> None:
     ap.add_argument("--spp", type=int, default=256)
     ap.add_argument("--variant", default="scalar_rgb", help="scalar_rgb or llvm_ad_rgb")
     ap.add_argument("--only", default=None, help="indices to run, comma separated")
+    ap.add_argument("--summarize", action="store_true", help="print the table of DIR/results.json and stop")
     args = ap.parse_args()
+    if args.summarize:
+        print(summary(json.loads((Path(args.out) / "results.json").read_text())))
+        return
     if args.variant.startswith("llvm"):
         os.environ.setdefault("DRJIT_LIBLLVM_PATH", "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1")
     indices = [int(i) for i in args.only.split(",")] if args.only else list(range(args.count))
