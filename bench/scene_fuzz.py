@@ -471,7 +471,7 @@ def compare(ours: list[np.ndarray], theirs: list[np.ndarray]) -> dict:
     return {
         "means_ours": mo.tolist(),
         "means_mitsuba": mm.tolist(),
-        "means_ratio": (mo / np.maximum(mm, 1e-9)).tolist(),
+        "means_ratio": np.where((mo < 1e-9) & (mm < 1e-9), 1.0, mo / np.maximum(mm, 1e-9)).tolist(),  # both black: agree
         "mean_sigma": (np.abs(mo - mm) / np.maximum(sigma, 1e-9)).tolist(),
         "blocks_rel_rms": float(err),
         "blocks_noise_rms": float(noise),
@@ -530,15 +530,17 @@ def line(c: dict) -> str:
 def summary(results: list[dict]) -> str:
     """A markdown table of one run's results.json: every channel's mean ratio and the blocks' error over noise."""
     ok = [c for c in results if "error" not in c]
-    ratios = np.array([c["means_ratio"] for c in ok])
+    both_black = [max(c["means_ours"] + c["means_mitsuba"]) < 1e-9 for c in ok]  # depth 1, no emitter in view
+    ratios = np.array([[1.0] * 3 if black else c["means_ratio"] for c, black in zip(ok, both_black, strict=True)])
     blocks = np.array([c["blocks_ratio"] for c in ok])
-    dev = np.abs(ratios - 1).max(axis=1)
+    means_off = sum(flagged(dict(c, means_ratio=r.tolist(), blocks_ratio=0.0)) for c, r in zip(ok, ratios, strict=True))
+    worst = (ratios.ravel() - 1)[np.abs(ratios.ravel() - 1).argmax()]
     rows = [
-        "| scenes | rendered | flagged | mean ratio, median (worst) | means within 0.5 % | blocks / noise, median (worst) |",
-        "|---|---|---|---|---|---|",
+        "| scenes | rendered | flagged | mean ratio, median (worst) | means off | blocks / noise, median (worst) | blocks off |",
+        "|---|---|---|---|---|---|---|",
         f"| {len(results)} | {len(ok)} | {sum(bool(c['flag']) for c in results)} | {np.median(ratios):.4f} "
-        f"({1 + dev.max() * np.sign((ratios.ravel() - 1)[np.abs(ratios.ravel() - 1).argmax()]):.4f}) | "
-        f"{int((dev <= 0.005).sum())} | {np.median(blocks):.2f} ({blocks.max():.2f}) |",
+        f"({1 + worst:.4f}) | "
+        f"{means_off} | {np.median(blocks):.2f} ({blocks.max():.2f}) | {int((blocks > 2.5).sum())} |",
     ]
     return "\n".join(rows)
 
