@@ -154,3 +154,30 @@ def test_an_alpha_mask_refuses_wrap_and_offset(extra):
     with pytest.raises(SceneError) as e:
         validate_scene(doc)
     assert "materials.m.opacity" in str(e.value) and "alpha mask repeats" in str(e.value), str(e.value)
+
+
+@pytest.mark.parametrize("lanes", [1, 16])
+def test_past_a_clamped_edge_every_footprint_reads_the_edge_texels(dev, lanes):
+    """Beyond a clamped edge the texture is its edge texels; a wide footprint (a coarse mip level, whose edge texel
+    averages texels inside) must not change that. bench/scene_fuzz.py found a clamped bilinear ramp on a floor seen
+    at a grazing angle 0.4-0.8 % darker than Mitsuba's (which looks up level 0): now the level-0 brute force."""
+    from service.scene.textures import ImageTexture
+    from tests.test_textures import run as run_kernel
+    from worker.texture_atlas import TextureAtlas
+
+    rng = np.random.default_rng(5)
+    img = rng.random((16, 16, 3)).astype(np.float32)
+    tex = ImageTexture(file="ramp.exr", filter="bilinear", wrap=("clamp", "repeat"))
+    atlas = TextureAtlas()
+    atlas.add_decoded(tex, img)
+    atlas.add(tex, None, 1 << 30, "t")
+    atlas = atlas.finish()
+    n = 16 * 16
+    uvw = np.zeros((n, 4), np.float32)
+    uvw[:, 0] = rng.uniform(1.05, 3.0, n)  # past the right edge (clamped)
+    uvw[:, 1] = rng.uniform(0.0, 1.0, n)
+    uvw[:, 2] = rng.choice([0.0, 0.1, 0.5, 2.0], n)  # footprints of 0 to 32 texels: mip levels 0 to 4
+    got = run_kernel(dev, "tex_eval", lanes, n, [atlas.texels, atlas.info, atlas.levels, np.zeros(n, np.int32), uvw], np.zeros((n, 4), np.float32))
+    want = np.array([brute_force(img.astype(np.float64), tex, float(u), float(v)) for u, v in uvw[:, :2]])
+    np.testing.assert_allclose(got[:, :3], want, atol=3e-5)
+    assert (uvw[:, 2] > 0.1).sum() > n // 3  # most lookups would have taken a coarser level

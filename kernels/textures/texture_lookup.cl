@@ -111,7 +111,12 @@ inline lv3 texture_eval(__global const float4* texels, __global const float4* in
     const lv4 o = gather_f4(info, TEX_REC_FLOAT4S * tex + TEX_REC_UV_OFFSET / 4);  // uv offset
     const li offset = lf_as_li(a.x), w = lf_as_li(a.y), h = lf_as_li(a.z), flags = lf_as_li(a.w);
     const li mu = (flags >> TEX_WRAP_U_SHIFT) & TEX_WRAP_MASK, mv = (flags >> TEX_WRAP_V_SHIFT) & TEX_WRAP_MASK;
-    const lf s = tex_wrap_coord(uv.x * b.x + o.x, mu), t = tex_wrap_coord(uv.y * b.y + o.y, mv);
+    const lf su = uv.x * b.x + o.x, sv = uv.y * b.y + o.y;
+    const lf s = tex_wrap_coord(su, mu), t = tex_wrap_coord(sv, mv);
+    // Past a clamped edge the texture is its edge texels, constant across the edge; a coarser mip level's
+    // edge texel averages texels inside, which is not (bench/scene_fuzz.py: a clamped ramp 0.4-0.8 % darker
+    // than Mitsuba's point lookups). Such lookups read level 0, the clamped texture's own value there.
+    const li clamped = ((mu == TEX_WRAP_CLAMP) & ((su < 0.0f) | (su > 1.0f))) | ((mv == TEX_WRAP_CLAMP) & ((sv < 0.0f) | (sv > 1.0f)));
     const li nearest = (flags & TEX_FLAG_NEAREST) != 0;
     lv3 c = v3_splat(LF(0.0f));
     if (lany(nearest)) c = tex_nearest(texels, offset, w, h, s, t);
@@ -120,7 +125,7 @@ inline lv3 texture_eval(__global const float4* texels, __global const float4* in
         // D = log2 of the footprint in level-0 texels, in [0, levels - 1]
         const li n_levels = (flags >> TEX_LEVELS_SHIFT) & TEX_LEVELS_MASK;
         const lf texels_wide = width * lf_sqrt(li_to_lf(w * h) * lf_abs(b.x * b.y));
-        lf D = texels_wide > 1.0f ? lf_log2(texels_wide) : LF(0.0f);
+        lf D = (texels_wide > 1.0f) & !clamped ? lf_log2(texels_wide) : LF(0.0f);
         const lf top = li_to_lf(n_levels - 1);
         D = D < top ? D : top;
         const li l0 = lf_to_li(D);
