@@ -75,8 +75,8 @@ def uv_sphere_obj(n_u: int = 16, n_v: int = 8) -> str:
         for i in range(n_u + 1):
             phi = 2 * math.pi * i / n_u
             p = (math.sin(theta) * math.cos(phi), math.cos(theta), math.sin(theta) * math.sin(phi))
-            lines.append("v %.6f %.6f %.6f" % p)
-            lines.append("vn %.6f %.6f %.6f" % p)
+            lines.append("v {:.6f} {:.6f} {:.6f}".format(*p))
+            lines.append("vn {:.6f} {:.6f} {:.6f}".format(*p))
             lines.append(f"vt {i / n_u:.6f} {1 - j / n_v:.6f}")
     faces = []
     for j in range(n_v):
@@ -110,7 +110,7 @@ def prism_ply() -> str:
     for z, n in ((1.0, (0, 0, 1)), (-1.0, (0, 0, -1))):
         base = len(verts)
         order = tri if z > 0 else tri[::-1]
-        for (x, y) in order:
+        for x, y in order:
             verts.append((x, y, z, *n, (x + 1) / 2, (y + 1) / 2))
         faces.append((base, base + 1, base + 2))
     head = (
@@ -220,11 +220,7 @@ def bsdf(d: Draft, shape: str) -> str:
         kinds.append("thindielectric")
     kind = d.pick(kinds)
     if kind == "diffuse":
-        refl = (
-            texture(d, "reflectance")
-            if shape in UV_SHAPES and d.chance(0.4)
-            else f'<rgb name="reflectance" value="{_colour(d)}"/>'
-        )
+        refl = texture(d, "reflectance") if shape in UV_SHAPES and d.chance(0.4) else f'<rgb name="reflectance" value="{_colour(d)}"/>'
         body = f'<bsdf type="diffuse">{refl}</bsdf>'
     elif kind == "conductor":
         body = f'<bsdf type="conductor">{metal(d)}{tint(d, "specular_reflectance")}</bsdf>'
@@ -262,7 +258,9 @@ def shape(d: Draft, centre: tuple[float, float, float], size: float) -> str:
         d.notes.append("flipped")
     place = transform(d, kind, centre, size)
     if kind == "sphere" and d.wide and d.chance(0.5):  # Mitsuba's own centre and radius
-        place = f'<point name="center" x="{centre[0]:.4g}" y="{centre[1]:.4g}" z="{centre[2]:.4g}"/><float name="radius" value="{size:.4g}"/>'
+        place = (
+            f'<point name="center" x="{centre[0]:.4g}" y="{centre[1]:.4g}" z="{centre[2]:.4g}"/><float name="radius" value="{size:.4g}"/>'
+        )
     glow = ""
     if d.wide and d.chance(0.15):  # the object emits too (an area emitter on it)
         glow = f'<emitter type="area"><rgb name="radiance" value="{_colour(d, 0.5, 3)}"/></emitter>'
@@ -290,10 +288,7 @@ def emitter(d: Draft, kind: str) -> str:
         where = f'<point name="position" x="{p[0]:.3g}" y="{p[1]:.3g}" z="{p[2]:.3g}"/>'
         if d.wider and d.chance(0.5):
             where = f'<transform name="to_world"><translate x="{p[0]:.3g}" y="{p[1]:.3g}" z="{p[2]:.3g}"/></transform>'
-        return (
-            f'<emitter type="point">{where}'
-            f'<rgb name="intensity" value="{_rgb([i * d.u(0.7, 1) for _ in range(3)])}"/></emitter>'
-        )
+        return f'<emitter type="point">{where}' f'<rgb name="intensity" value="{_rgb([i * d.u(0.7, 1) for _ in range(3)])}"/></emitter>'
     if kind == "spot":
         p = (d.u(-3, 3), d.u(2.5, 4.5), d.u(-3, 3))
         cut = d.u(20, 45)
@@ -308,10 +303,7 @@ def emitter(d: Draft, kind: str) -> str:
         way = f'<vector name="direction" x="{v[0]:.3g}" y="{v[1]:.3g}" z="{v[2]:.3g}"/>'
         if d.wider and d.chance(0.5):  # Mitsuba's directional shines along to_world's +z
             way = f'<transform name="to_world"><lookat origin="0, 0, 0" target="{_rgb(v)}" up="0, 1, 0"/></transform>'
-        return (
-            f'<emitter type="directional">{way}'
-            f'<rgb name="irradiance" value="{_rgb([d.u(1, 3)] * 3)}"/></emitter>'
-        )
+        return f'<emitter type="directional">{way}' f'<rgb name="irradiance" value="{_rgb([d.u(1, 3)] * 3)}"/></emitter>'
     if kind == "constant":
         return f'<emitter type="constant"><rgb name="radiance" value="{_colour(d, 0.2, 0.8)}"/></emitter>'
     d.files["sky.exr"] = sky_image(d.rng)
@@ -522,8 +514,7 @@ def line(c: dict) -> str:
     return (
         f"{'FLAG' if c['flag'] else 'ok  '} #{c['index']:3d} seed {c['seed']}: means {ratio} ({sig} σ), "
         f"blocks {c['blocks_rel_rms']:.4f} vs noise {c['blocks_noise_rms']:.4f} (×{c['blocks_ratio']:.2f}), "
-        f"worst {c['worst_block']:.3f}; {' '.join(c['notes'])}"
-        + (f"; warnings: {c['warnings']}" if c["warnings"] else "")
+        f"worst {c['worst_block']:.3f}; {' '.join(c['notes'])}" + (f"; warnings: {c['warnings']}" if c["warnings"] else "")
     )
 
 

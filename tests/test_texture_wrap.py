@@ -177,7 +177,9 @@ def test_past_a_clamped_edge_every_footprint_reads_the_edge_texels(dev, lanes):
     uvw[:, 0] = rng.uniform(1.05, 3.0, n)  # past the right edge (clamped)
     uvw[:, 1] = rng.uniform(0.0, 1.0, n)
     uvw[:, 2] = rng.choice([0.0, 0.1, 0.5, 2.0], n)  # footprints of 0 to 32 texels: mip levels 0 to 4
-    got = run_kernel(dev, "tex_eval", lanes, n, [atlas.texels, atlas.info, atlas.levels, np.zeros(n, np.int32), uvw], np.zeros((n, 4), np.float32))
+    got = run_kernel(
+        dev, "tex_eval", lanes, n, [atlas.texels, atlas.info, atlas.levels, np.zeros(n, np.int32), uvw], np.zeros((n, 4), np.float32)
+    )
     want = np.array([brute_force(img.astype(np.float64), tex, float(u), float(v)) for u, v in uvw[:, :2]])
     np.testing.assert_allclose(got[:, :3], want, atol=3e-5)
     assert (uvw[:, 2] > 0.1).sum() > n // 3  # most lookups would have taken a coarser level

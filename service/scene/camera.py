@@ -106,8 +106,11 @@ class Camera(ContractModel):
         default=None, gt=0.0, description="orthographic: Mitsuba's to_world scale s: the film is 2·s world units wide"
     )
     near: float = Field(
-        default=1e-3, gt=0.0, description="near clip distance (world units): camera rays start on the plane this far along the viewing direction "
-        "(Mitsuba's near_clip), so geometry nearer is not seen; also the EXR's `worldToNDC` near plane"
+        default=1e-3,
+        gt=0.0,
+        description="near clip distance (world units): camera rays start on the plane this far along the viewing "
+        "direction (Mitsuba's near_clip), so geometry nearer is not seen (bdpt: not clipped); also the EXR's `worldToNDC` "
+        "near plane",
     )
     far: float = Field(
         default=1e4, gt=0.0, description="far clip distance (world units) of the EXR's `worldToNDC` matrix only; rays are not clipped"
