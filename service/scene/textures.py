@@ -30,7 +30,9 @@ The footprint is a ray cone's: the pixel's spread angle times the length of the
 camera ray and the mirror / glass segments after it, over |cos| at the hit.
 Past the first rough bounce (and for photons) the finest level is used. So a
 texture seen from far away, or tiled many times, is averaged over each pixel
-instead of aliasing; ``nearest`` textures are never averaged.
+instead of aliasing; ``nearest`` textures are never averaged. A lookup past a
+``clamp`` edge reads the finest level: the texture is its edge texels there, which a
+coarser level's edge texel (an average of texels inside) is not.
 
 (u, v) per shape: meshes carry them per vertex (inline ``uvs``, or the OBJ/PLY
 file's texture coordinates; a mesh without them has (0, 0) everywhere);
