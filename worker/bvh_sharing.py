@@ -11,8 +11,8 @@ worker builds its own BVH, as before.
 
 Memory: the BVH's host arrays end up ALIGN-aligned (worker/zero_copy.py), so
 that the upload makes the device buffers over them without a copy. A fetched
-blob that arrives aligned (`DirectoryBvhShare` reads its file into an aligned
-buffer, the API client streams into one) holds them where they lie: the
+blob that arrives aligned (`DirectoryBvhShare` maps its file, the API client
+streams into an aligned buffer) holds them where they lie: the
 arrays are views of the blob (worker/bvh/prepared.py). A built BVH's arrays
 (the C builder's unaligned bytes) are copied to aligned ones one at a time,
 here on the build thread, and stored from those arrays: the blob's pieces
@@ -33,7 +33,7 @@ from .bvh import prepared
 from .bvh.build import BVH
 from .geometry import GeometryBuffers
 from .heap_trim import trim_heap
-from .zero_copy import aligned, read_aligned
+from .zero_copy import aligned, map_file
 
 log = logging.getLogger("clfarm.worker.bvh")
 # The name of the thread that stores a built BVH: `clfarm render --in-process` waits for it
@@ -75,7 +75,9 @@ class DirectoryBvhShare:
 
     def fetch(self, key: str) -> memoryview | None:
         path = self.store_.get(key)
-        return read_aligned(path) if path is not None else None  # (the BVH's arrays are views of it)
+        # mapped, not read (worker/zero_copy.py: map_file): the BVH's arrays are views of the page cache's
+        # pages (the store replaces entries by a rename, never rewrites one in place)
+        return map_file(path) if path is not None else None
 
     def store(self, key: str, parts: list[bytes | memoryview]) -> None:
         self.store_.put_bytes(key, *parts)

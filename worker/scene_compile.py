@@ -209,24 +209,33 @@ class CompiledScene:
 
     @property
     def tri_uv_records(self) -> np.ndarray:
-        """(n, 8) float32 of kernels/scene/scene_data.cl: the vertices' (u, v), then the
-        (u, v) units per world unit, sqrt(uv area / area) (0 for a degenerate triangle), 0."""
-        rec = aligned_zeros((len(self.tri_uvs), scene_records.TRI_UV.words), np.float32)
-        rec[:, _UV : _UV + 6] = self.tri_uvs.reshape(-1, 6)
-        for at in range(0, len(rec), CHUNK_TRIANGLES):  # (float64 temporaries of a chunk at a time)
-            chunk = slice(at, at + CHUNK_TRIANGLES)
-            _uv_per_world(self.tri_uvs[chunk], self.triangles[chunk], rec[chunk])
-        rows = self.tangent_rows if self.tangent_rows is not None else np.full(len(rec), -1, np.int32)
-        rec[:, _TANGENTS] = np.asarray(rows, np.int32).view(np.float32)
-        colors = np.full(len(rec), -1, np.int32)
+        """(n, TRI_UV.words) float32 of kernels/scene/scene_data.cl: the vertices' (u, v), then the
+        (u, v) units per world unit, sqrt(uv area / area) (0 for a degenerate triangle), then the
+        rows of the tangents, colours and motion (int bits, -1: none)."""
+        n = len(self.tri_uvs)
+        rec = aligned_zeros((n, scene_records.TRI_UV.words), np.float32)
+        rows = np.asarray(self.tangent_rows, np.int32) if self.tangent_rows is not None else np.full(n, -1, np.int32)
+        colors = np.full(n, -1, np.int32)
         if len(self.tri_colors):  # their rows follow the normals' and the tangents'
-            colors = (3 * (len(rec) + len(self.tri_tangents)) + 3 * np.arange(len(rec))).astype(np.int32)
-        rec[:, _COLORS] = colors.view(np.float32)
-        motion = np.full(len(rec), -1, np.int32)
+            colors = (3 * (n + len(self.tri_tangents)) + 3 * np.arange(n)).astype(np.int32)
+        motion = np.full(n, -1, np.int32)
         if self.motion_rows is not None:  # their rows follow the colours'
-            base = 3 * (len(rec) + len(self.tri_tangents) + len(self.tri_colors))
+            base = 3 * (n + len(self.tri_tangents) + len(self.tri_colors))
             motion = np.where(self.motion_rows >= 0, base + self.motion_rows, -1).astype(np.int32)
-        rec[:, _MOTION] = motion.view(np.float32)
+        # A chunk at a time, every field of its records while they are in the cache (one pass over the
+        # records, not one per field: ~1/3 of the time on 1.3M triangles), the float64 temporaries of a
+        # chunk only. A chunk whose (u, v)s are all zero bits (a mesh without them) leaves its (u, v) and
+        # uv_per_world words the zeros they are (its (u, v) areas are all 0: uv_per_world is 0).
+        words = rec.view(np.int32)
+        for at in range(0, n, CHUNK_TRIANGLES):
+            chunk = slice(at, at + CHUNK_TRIANGLES)
+            uv = self.tri_uvs[chunk]
+            if uv.view(np.uint32).any():
+                rec[chunk, _UV : _UV + 6] = uv.reshape(-1, 6)
+                _uv_per_world(uv, self.triangles[chunk], rec[chunk])
+            words[chunk, _TANGENTS] = rows[chunk]
+            words[chunk, _COLORS] = colors[chunk]
+            words[chunk, _MOTION] = motion[chunk]
         return rec
 
 
@@ -826,9 +835,7 @@ def compile_scene(
         frame_area = lights[mean, 1, 3].astype(np.float64)
         power[mean] = np.where(frame_area > 0, power[mean] * moved.mean_area[mean] / np.where(frame_area > 0, frame_area, 1.0), power[mean])
     if len(moved.keyed):  # and keyed point lights for their mean power over the steps (dark at k, lit in the shutter)
-        lo, hi = _bounds(triangles, spheres_a)
-        radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-3)
-        power[moved.keyed] = mean_power(lights[moved.keyed, 0, 0], moved.keyed_states, radius)
+        power[moved.keyed] = mean_power(lights[moved.keyed, 0, 0], moved.keyed_states, _scene_radius(triangles, spheres_a))
     # (one pass in numpy: a Python loop over the records took 0.5 s for 400k emitting triangles)
     found = np.nonzero(np.trunc(lights[:, 0, 0]) == LIGHT_ENVIRONMENT)[0]
     env = int(found[-1]) if len(found) else -1
@@ -985,8 +992,9 @@ def _lights(scene, triangles, tri_info, spheres, sphere_info, emissions, envmap,
         rec["position"] = light.position
         recs.append(rec)
         power.append(np.array([4.0 * math.pi * luminance(light.intensity)]))
-    lo, hi = _bounds(triangles, spheres)
-    radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-3)
+    # the scene's bounding radius, for the directional lights' and the environment's power: made only
+    # for those (a pass over every triangle: ~20 ms on 1.3M, on the preparation's critical path)
+    radius = _scene_radius(triangles, spheres) if scene.directional_lights() or scene.environment() is not None else 0.0
     for light in scene.spot_lights():
         rec = np.zeros(1, LIGHT_DTYPE)
         rec["type"] = LIGHT_SPOT
@@ -1039,6 +1047,12 @@ def _disk_lights(disks: Disks, tri_info: np.ndarray, emissions: np.ndarray, base
     rec["le"], rec["area"] = le, area
     tri_info[ids[:, 0], 1] = tri_info[ids[:, 1], 1] = base + np.arange(len(ids), dtype=np.int32)
     return rec, (0.2126 * le[:, 0] + 0.7152 * le[:, 1] + 0.0722 * le[:, 2]) * area
+
+
+def _scene_radius(triangles: np.ndarray, spheres: np.ndarray) -> float:
+    """Half the diagonal of the scene's bounds (at least 1e-3)."""
+    lo, hi = _bounds(triangles, spheres)
+    return max(0.5 * float(np.linalg.norm(hi - lo)), 1e-3)
 
 
 def _bounds(triangles: np.ndarray, spheres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

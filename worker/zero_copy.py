@@ -13,12 +13,14 @@ The kernels load rows as aligned vectors (float8 BVH rows, float16 lane tables),
 so the array is placed at an `ALIGN`-byte boundary: `aligned_empty` and
 `aligned_zeros` allocate arrays there, so that the big per-triangle arrays are
 born aligned; any other array is copied to one once. `read_aligned` reads a
-file into such a buffer (a prepared BVH from the local store becomes the
-device's arrays where it lies: worker/bvh/prepared.py).
+file into such a buffer; `map_file` maps one read-only (page-aligned, and no copy
+at all: a prepared BVH from the local store becomes the device's arrays where
+the page cache holds it: worker/bvh/prepared.py, worker/bvh_sharing.py).
 """
 
 from __future__ import annotations
 
+import mmap
 import os
 from pathlib import Path
 
@@ -76,6 +78,18 @@ def read_aligned(path: str | Path) -> memoryview:
                 break
             at += n
     return view[:at]
+
+
+def map_file(path: str | Path) -> memoryview:
+    """A file's bytes mapped read-only (page-aligned, so ALIGN-aligned): no read, no copy, no fresh
+    memory; the pages come from the page cache as they are first touched (~2 ms instead of ~17 ms
+    to read a 1.3M-triangle scene's 65 MB blob here). For files that are replaced, never
+    rewritten in place (service/prepared_store.py writes a new file and renames it over the old:
+    the mapping keeps the old one's pages, and a removed file's too). An empty file gives an empty view."""
+    with open(path, "rb") as f:
+        if os.fstat(f.fileno()).st_size == 0:
+            return memoryview(b"")
+        return memoryview(mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ))
 
 
 def read_only_buffer(ctx, array, dtype=None):
