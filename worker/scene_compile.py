@@ -513,9 +513,9 @@ def face_corners(rows: np.ndarray, faces: np.ndarray, aligned: bool = False) -> 
     return np.take(rows, faces, axis=0, out=out, mode="wrap")
 
 
-def _shape_mesh(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
+def _shape_mesh(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
     """Object space, indexed: (v, 3) vertices, (n, 3) faces, optional (v, 3) vertex normals, and the
-    (n, 3, 2) (u, v) of each triangle's corners. Indexed so that the world transform runs once per
+    (n, 3, 2) (u, v) of each triangle's corners (None: a mesh without them, all zeros). Indexed so that the world transform runs once per
     vertex, not three times per triangle (a mesh has about half as many vertices as triangles)."""
     if isinstance(shape, Terrain) and shape.points is None:  # a CSV or .npy of the points, checked as the API checks it
         from service.settings import get_settings
@@ -540,9 +540,8 @@ def _shape_mesh(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarray, n
             assert shape.format is not None  # the contract fills it in from the file's suffix
             mesh = assets.mesh(shape.file, shape.asset, shape.format)  # (prefetched by render --in-process)
             v, f, n, uv = mesh.vertices, mesh.faces, mesh.normals, mesh.uvs
-        # (zeros: exact in float32; aligned, so that `_joined` takes a one-shape scene's as they are)
-        uvs = face_corners(uv, f) if uv is not None else aligned_zeros((len(f), 3, 2), np.float32)
-        return v, f, n, uvs
+        # (None: zero rows, that `_joined` leaves the zeros of a fresh array, never written)
+        return v, f, n, (face_corners(uv, f) if uv is not None else None)
     if isinstance(shape, Rectangle):
         return _RECT, _QUAD_TRIS, None, _QUAD_UVS
     if isinstance(shape, Quad):
@@ -585,23 +584,34 @@ def _file_vertex_colors(shape: Mesh, assets: AssetSource, n_vertices: int) -> np
     return ply_vertex_colors(assets.source_bytes(shape.file, shape.asset), n_vertices)
 
 
+@dataclass
+class Rows:
+    """A chunk for `_joined`: ``n`` rows that are all ``value`` (a shape's material and flags, its
+    number), written straight into the joined array: no array of its own to copy."""
+
+    n: int
+    value: object
+
+
 def _joined(chunks: list, row_shape: tuple, dtype) -> np.ndarray:
     """np.concatenate(chunks) into a new aligned array (worker/zero_copy.py: a device buffer
     can be made over it without a copy); the list is emptied as its chunks are copied. A chunk
     may be an int instead: that many rows of zeros, never written (their pages take no RAM:
-    `aligned_zeros`)."""
-    if len(chunks) == 1 and not isinstance(chunks[0], int):  # a scene of one shape: its array, when already as wanted
+    `aligned_zeros`), or `Rows`: rows of one value."""
+    if len(chunks) == 1 and isinstance(chunks[0], np.ndarray):  # a scene of one shape: its array, when already as wanted
         only = chunks[0]
         if only.dtype == dtype and only.shape[1:] == row_shape and is_aligned(only):
             return chunks.pop()
-    rows = [c if isinstance(c, int) else len(c) for c in chunks]
+    rows = [c if isinstance(c, int) else c.n if isinstance(c, Rows) else len(c) for c in chunks]
     make = aligned_zeros if any(isinstance(c, int) for c in chunks) else aligned_empty
     out = make((sum(rows), *row_shape), dtype)
     at = 0
     while chunks:
         c = chunks.pop(0)
-        n = c if isinstance(c, int) else len(c)
-        if not isinstance(c, int):
+        n = c if isinstance(c, int) else c.n if isinstance(c, Rows) else len(c)
+        if isinstance(c, Rows):
+            out[at : at + n] = c.value
+        elif not isinstance(c, int):
             out[at : at + n] = c
         at += n
     return out
@@ -746,7 +756,7 @@ def compile_scene(
         flip = (np.linalg.det(matrix[:3, :3]) < 0) != shape.flip_normals
         if flip:
             faces = faces[:, [0, 2, 1]]
-            uvs = uvs[:, [0, 2, 1]]
+            uvs = uvs[:, [0, 2, 1]] if uvs is not None else None
             if given_tangents is not None:
                 given_tangents = given_tangents[:, [0, 2, 1]]
             if colors is not None:
@@ -774,18 +784,16 @@ def compile_scene(
         tri_chunks.append(world32)
         tangents = None
         if needs_tangents(models[mat]):
-            tangents = given_tangents if given_tangents is not None else vertex_tangents(face_corners(world_v, faces), normals, uvs)
+            uvs_or_zeros = uvs if uvs is not None else np.zeros((len(faces), 3, 2), np.float32)
+            tangents = given_tangents if given_tangents is not None else vertex_tangents(face_corners(world_v, faces), normals, uvs_or_zeros)
         tan_chunks.append(tangents)
         nrm_chunks.append(nrm4)
-        uv_chunks.append(np.asarray(uvs, np.float32))
+        uv_chunks.append(len(faces) if uvs is None else np.asarray(uvs, np.float32))
         col_chunks.append(colors)
-        info = aligned_empty((len(world), 4), np.int32)  # (aligned: `_joined` takes a one-shape scene's as it is)
-        info[:] = (mat, -1, emission, flags | (PRIM_FLAG_VERTEX_COLOR if colors is not None else 0))
-        info_chunks.append(info)
-        owned = aligned_empty(len(world), np.int32)
-        owned[:] = si
-        owner_chunks.append(owned)
-        del world, world32, world_v, nrm4, normals, uvs, info, owned, verts, faces, vnrms  # the chunks hold what is kept
+        # rows of one value each, written once: into the joined array (`_joined`)
+        info_chunks.append(Rows(len(world), (mat, -1, emission, flags | (PRIM_FLAG_VERTEX_COLOR if colors is not None else 0))))
+        owner_chunks.append(Rows(len(world), si))
+        del world, world32, world_v, nrm4, normals, uvs, verts, faces, vnrms  # the chunks hold what is kept
 
     # each joined array's chunks let go before the next is joined: a mesh scene's peak memory
     chunk_lengths = [len(c) for c in tri_chunks]
