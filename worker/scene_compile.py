@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -58,6 +58,7 @@ from .light_motion import light_motion, point_light_steps
 from .motion_blur import Ends, camera_motion, motion_table, moving_disks, moving_spheres, moving_triangles, shutter_steps
 from .rough_coat_transmittance import RES as ROUGH_COAT_RES
 from .rough_coat_transmittance import RoughCoat, rough_plastic_coat
+from .row_halves import in_halves
 from .surface_maps import link_maps, maps_record, needs_tangents
 from .tangents import transform_tangents, vertex_tangents
 from .tessellation import needs_tessellation, tessellate_shape
@@ -127,7 +128,8 @@ class CompiledScene:
     lights: np.ndarray  # (l, LIGHT_FLOAT4S, 4) float32
     light_cdf: np.ndarray  # (l,) float32: inclusive cumulative selection probability
     light_table: np.ndarray  # (l, 2) float32: alias table (keep probability, alias index as int bits)
-    tri_ng: np.ndarray  # (n, 4) float32: unit geometric normal, w = 1 where shading normals exist
+    # (n, 4) float32: unit geometric normal, w = 1 where shading normals exist (`tri_ng`), or the future of it
+    tri_ng_made: np.ndarray | Future[np.ndarray]
     tri_uvs: np.ndarray  # (n, 3, 2) float32: texture coordinates of the vertices
     textures: TextureAtlas  # texels, tex_info, tex_levels (kernels/textures/texture_lookup.cl)
     lane_tables: np.ndarray  # (LANE_TABLE_ROWS, LANE_TABLE_W) float32: lights and materials by field
@@ -202,6 +204,15 @@ class CompiledScene:
     moving_triangles: MovingTriangles = field(default_factory=MovingTriangles.none)
     # the disks (worker/bvh/disks.py): their bounding squares' triangles, centres and half-axes: GeometryBuffers.build's `disks`
     disks: Disks = field(default_factory=Disks.none)
+
+    @property
+    def tri_ng(self) -> np.ndarray:
+        """(n, 4) float32: each triangle's unit geometric normal, w = 1 where it has shading normals
+        (`triangle_normals`). compile_scene makes them on a thread of their own and returns
+        without waiting: the first use waits (SceneBuffers makes the (u, v) records first, beside them)."""
+        if isinstance(self.tri_ng_made, Future):
+            self.tri_ng_made = self.tri_ng_made.result()
+        return self.tri_ng_made
 
     @property
     def n_lights(self) -> int:
@@ -510,7 +521,10 @@ def face_corners(rows: np.ndarray, faces: np.ndarray, aligned: bool = False) -> 
     # here instead (fancy indexing's: -len <= i < len; a negative index counts from the end)
     if faces.size and (int(faces.max()) >= len(rows) or int(faces.min()) < -len(rows)):
         raise IndexError(f"a face's index is out of bounds for {len(rows)} rows")
-    return np.take(rows, faces, axis=0, out=out, mode="wrap")
+    # in two halves at once (worker/row_halves.py): the other core is idle while the world transform's
+    # gathers run (a copy of rows: the same bits)
+    in_halves(len(faces), lambda part: np.take(rows, faces[part], axis=0, out=out[part], mode="wrap"))
+    return out
 
 
 def _shape_mesh(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
@@ -802,8 +816,9 @@ def compile_scene(
     tri_uvs = _joined(uv_chunks, (3, 2), np.float32)
     tri_info = _joined(info_chunks, (4,), np.int32)
     owner = _joined(owner_chunks, (), np.int32)
-    # The geometric normals (float64 arithmetic, ~0.2 s on 1.3M triangles) on a thread of their own:
-    # numpy lets go of the GIL in its loops, so they overlap the rest of this function.
+    # The geometric normals (float64 arithmetic, ~0.07 CPU-s on 1.3M triangles) on a thread of their own:
+    # numpy lets go of the GIL in its loops, so they overlap the rest of this function and what its
+    # caller does before it uses them (`CompiledScene.tri_ng` waits: SceneBuffers makes the (u, v) records first).
     normals_pool = ThreadPoolExecutor(1, thread_name_prefix="clfarm-normals")
     tri_ng = normals_pool.submit(triangle_normals, triangles, tri_normals)
     normals_pool.shutdown(wait=False)
@@ -882,7 +897,7 @@ def compile_scene(
         lights=lights,
         light_cdf=cdf.astype(np.float32),
         light_table=light_table,
-        tri_ng=tri_ng.result(),
+        tri_ng_made=tri_ng,  # (not waited for: `CompiledScene.tri_ng`)
         tri_uvs=tri_uvs,
         textures=atlas.finish(),
         lane_tables=lane_tables(triangles, spheres_a, lights, light_table, materials_a),

@@ -17,6 +17,7 @@ from kernels.layout import scene_records
 from kernels.layout.kernel_args import SCENE_DATA_PARAMS
 
 from .device import Device
+from .row_halves import in_halves
 from .scene_compile import CompiledScene
 from .zero_copy import aligned_zeros, read_only_buffer
 
@@ -147,8 +148,13 @@ def _buffer_arrays(cs: CompiledScene, uv_records: np.ndarray | None) -> dict[str
 def _vertex_rows(triangles: np.ndarray) -> np.ndarray:
     """The (n, 3, 4) float32 vertex rows of the device's triangles (w unused)."""
     tri_verts = aligned_zeros((len(triangles), 3, 4), np.float32)
-    for k in range(3):  # axis by axis: one long strided copy each, ~1.5x faster than rows of 3 floats
-        tri_verts[..., k] = triangles[..., k]
+
+    def copy(rows: slice) -> None:
+        for k in range(3):  # axis by axis: one long strided copy each, ~1.5x faster than rows of 3 floats
+            tri_verts[rows, :, k] = triangles[rows, :, k]
+
+    # in two halves at once (worker/row_halves.py): made once the BVH is ready, when the other core is idle
+    in_halves(len(triangles), copy)
     return tri_verts
 
 
