@@ -214,6 +214,10 @@ class CompiledScene:
             self.tri_ng_made = self.tri_ng_made.result()
         return self.tri_ng_made
 
+    @tri_ng.setter
+    def tri_ng(self, value: np.ndarray) -> None:  # (a renderer swaps in the device's view of them: worker/render.py)
+        self.tri_ng_made = value
+
     @property
     def n_lights(self) -> int:
         return int(self.lights.shape[0])

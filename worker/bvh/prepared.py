@@ -41,6 +41,7 @@ from __future__ import annotations
 import hashlib
 import json
 import struct
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -80,6 +81,10 @@ except ImportError:  # (not built, or an extension built before it had check_lea
 
 MAGIC = b"clfarm-bvh\n"
 FORMAT = 1
+# geometry_key's own form: 2 hashes each array's bytes as two halves (on two threads). A new form makes
+# new keys, so that the blobs stored under the old ones are simply not found (and age out of the LRU).
+KEY_FORMAT = 2
+_KEY_SPLIT_BYTES = 1 << 20
 # The builder's sources: a change to any of them makes a new key (and old blobs unused).
 _SOURCES = ("_build.c", "bvh_layout.h", "build.py")
 _HEADER_MAX = 64 * 1024
@@ -101,14 +106,31 @@ BUILDER_VERSION = _builder_version()
 
 
 def geometry_key(triangles: np.ndarray, spheres: np.ndarray, pairs: np.ndarray, options: dict | None = None) -> str:
-    """The key of a BVH: a sha256 of the builder's inputs (the float32 / int32 bytes), its options
-    and BUILDER_VERSION."""
-    h = hashlib.sha256(f"{BUILDER_VERSION}\n{json.dumps(options or {}, sort_keys=True)}\n".encode())
+    """The key of a BVH: a sha256 of the builder's inputs (the float32 / int32 bytes), its options,
+    BUILDER_VERSION and KEY_FORMAT. Each array's bytes count by the sha256 digests of their two
+    halves (`_half_digests`), so that a big array is hashed on two threads at once."""
+    h = hashlib.sha256(f"key {KEY_FORMAT}\n{BUILDER_VERSION}\n{json.dumps(options or {}, sort_keys=True)}\n".encode())
     for name, a, dtype in (("triangles", triangles, np.float32), ("spheres", spheres, np.float32), ("pairs", pairs, np.int32)):
         arr = np.ascontiguousarray(a, dtype)
         h.update(f"{name} {arr.shape}\n".encode())
-        h.update(arr.data.cast("B") if arr.size else b"")  # (a view with a zero in its shape cannot be cast)
+        for digest in _half_digests(arr.reshape(-1).view(np.uint8)):
+            h.update(digest)
     return h.hexdigest()
+
+
+def _half_digests(data: np.ndarray) -> tuple[bytes, bytes]:
+    """The sha256 digests of ``data[:n // 2]`` and ``data[n // 2:]`` (bytes): at once on two threads
+    past `_KEY_SPLIT_BYTES` (hashlib lets the GIL go while it hashes: a 1.3M-triangle scene's 47 MB
+    take ~0.035 s on one core here), one after the other below it."""
+    mid = len(data) // 2
+    if len(data) < _KEY_SPLIT_BYTES:
+        return hashlib.sha256(data[:mid]).digest(), hashlib.sha256(data[mid:]).digest()
+    first: list[bytes] = []
+    helper = threading.Thread(target=lambda: first.append(hashlib.sha256(data[:mid]).digest()), name="clfarm-key-half", daemon=True)
+    helper.start()
+    second = hashlib.sha256(data[mid:]).digest()
+    helper.join()
+    return first[0], second
 
 
 def to_parts(bvh: BVH) -> list[bytes | memoryview]:
