@@ -802,8 +802,8 @@ def compile_scene(
         tri_chunks.append(world32)
         tangents = None
         if needs_tangents(models[mat]):
-            uvs_or_zeros = uvs if uvs is not None else np.zeros((len(faces), 3, 2), np.float32)
-            tangents = given_tangents if given_tangents is not None else vertex_tangents(face_corners(world_v, faces), normals, uvs_or_zeros)
+            corner_uvs = uvs if uvs is not None else np.zeros((len(faces), 3, 2), np.float32)
+            tangents = given_tangents if given_tangents is not None else vertex_tangents(face_corners(world_v, faces), normals, corner_uvs)
         tan_chunks.append(tangents)
         nrm_chunks.append(nrm4)
         uv_chunks.append(len(faces) if uvs is None else np.asarray(uvs, np.float32))
