@@ -525,9 +525,13 @@ def face_corners(rows: np.ndarray, faces: np.ndarray, aligned: bool = False) -> 
     # here instead (fancy indexing's: -len <= i < len; a negative index counts from the end)
     if faces.size and (int(faces.max()) >= len(rows) or int(faces.min()) < -len(rows)):
         raise IndexError(f"a face's index is out of bounds for {len(rows)} rows")
+
     # in two halves at once (worker/row_halves.py): the other core is idle while the world transform's
     # gathers run (a copy of rows: the same bits)
-    in_halves(len(faces), lambda part: np.take(rows, faces[part], axis=0, out=out[part], mode="wrap"))
+    def gather(part: slice) -> None:
+        np.take(rows, faces[part], axis=0, out=out[part], mode="wrap")
+
+    in_halves(len(faces), gather)
     return out
 
 
@@ -708,7 +712,10 @@ def compile_scene(
             return named[m]
         return add_record(m, f"shapes[{si}].material")
 
-    tri_chunks, uv_chunks, info_chunks, owner_chunks = [], [], [], []
+    tri_chunks: list[np.ndarray] = []
+    uv_chunks: list[np.ndarray | int] = []  # an int: that many zero rows (a mesh without (u, v)s)
+    info_chunks: list[np.ndarray | Rows] = []
+    owner_chunks: list[np.ndarray | Rows] = []
     nrm_chunks: list[np.ndarray | int] = []
     tan_chunks: list[np.ndarray | None] = []  # per triangle shape: its vertex tangents, where its material needs them
     col_chunks: list[np.ndarray | None] = []  # per triangle shape: its vertex colours (a mesh's `colors`), or None
@@ -748,18 +755,19 @@ def compile_scene(
             sphere_info.append((mat, -1, emission, flags))
             continue
         if isinstance(shape, Disk):
-            world32, uvs, parts = _disk_square(shape)
+            world32, disk_uvs, parts = _disk_square(shape)
             disk_parts.append((n_tris, *parts))
             n_tris += 2
             tri_chunks.append(world32)
             tan_chunks.append(None)  # (the contract refuses normal maps on disks)
             nrm_chunks.append(2)  # (zero rows)
-            uv_chunks.append(uvs)
+            uv_chunks.append(disk_uvs)
             col_chunks.append(None)
             info_chunks.append(np.array([(mat, -1, emission, flags | PRIM_FLAG_DISK)] * 2, np.int32))
             owner_chunks.append(np.full(2, si, np.int32))
             continue
-        verts, faces, vnrms, uvs = _shape_mesh(shape, assets, scene)
+        verts, faces, vnrms, corners_uv = _shape_mesh(shape, assets, scene)
+        uvs: np.ndarray | None = corners_uv
         matrix = shape.matrix()
         given_tangents = None
         if isinstance(shape, Mesh) and shape.tangents is not None and not needs_tessellation(shape):

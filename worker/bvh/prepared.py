@@ -113,22 +113,23 @@ def geometry_key(triangles: np.ndarray, spheres: np.ndarray, pairs: np.ndarray, 
     for name, a, dtype in (("triangles", triangles, np.float32), ("spheres", spheres, np.float32), ("pairs", pairs, np.int32)):
         arr = np.ascontiguousarray(a, dtype)
         h.update(f"{name} {arr.shape}\n".encode())
-        for digest in _half_digests(arr.reshape(-1).view(np.uint8)):
+        for digest in _half_digests(arr.reshape(-1).view(np.uint8).data):  # (bytes: 1-D uint8, empty too)
             h.update(digest)
     return h.hexdigest()
 
 
-def _half_digests(data: np.ndarray) -> tuple[bytes, bytes]:
+def _half_digests(data: memoryview) -> tuple[bytes, bytes]:
     """The sha256 digests of ``data[:n // 2]`` and ``data[n // 2:]`` (bytes): at once on two threads
     past `_KEY_SPLIT_BYTES` (hashlib lets the GIL go while it hashes: a 1.3M-triangle scene's 47 MB
     take ~0.035 s on one core here), one after the other below it."""
     mid = len(data) // 2
+    head, tail = data[:mid], data[mid:]
     if len(data) < _KEY_SPLIT_BYTES:
-        return hashlib.sha256(data[:mid]).digest(), hashlib.sha256(data[mid:]).digest()
+        return hashlib.sha256(head).digest(), hashlib.sha256(tail).digest()
     first: list[bytes] = []
-    helper = threading.Thread(target=lambda: first.append(hashlib.sha256(data[:mid]).digest()), name="clfarm-key-half", daemon=True)
+    helper = threading.Thread(target=lambda: first.append(hashlib.sha256(head).digest()), name="clfarm-key-half", daemon=True)
     helper.start()
-    second = hashlib.sha256(data[mid:]).digest()
+    second = hashlib.sha256(tail).digest()
     helper.join()
     return first[0], second
 
