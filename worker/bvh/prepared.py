@@ -125,13 +125,21 @@ def _half_digests(data: memoryview) -> tuple[bytes, bytes]:
     mid = len(data) // 2
     head, tail = data[:mid], data[mid:]
     if len(data) < _KEY_SPLIT_BYTES:
-        return hashlib.sha256(head).digest(), hashlib.sha256(tail).digest()
+        return _sha256(head), _sha256(tail)
     first: list[bytes] = []
-    helper = threading.Thread(target=lambda: first.append(hashlib.sha256(head).digest()), name="clfarm-key-half", daemon=True)
+    helper = threading.Thread(target=lambda: first.append(_sha256(head)), name="clfarm-key-half", daemon=True)
     helper.start()
-    second = hashlib.sha256(tail).digest()
+    second = _sha256(tail)
     helper.join()
     return first[0], second
+
+
+def _sha256(data: memoryview) -> bytes:
+    """The digest, by ``update``: it lets the GIL go while it hashes a large buffer, where Python
+    3.11's ``hashlib.sha256(data)`` holds it (measured: two threads' halves took as long as one pass)."""
+    h = hashlib.sha256()
+    h.update(data)
+    return h.digest()
 
 
 def to_parts(bvh: BVH) -> list[bytes | memoryview]:
