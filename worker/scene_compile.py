@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -58,6 +58,7 @@ from .light_motion import light_motion, point_light_steps
 from .motion_blur import Ends, camera_motion, motion_table, moving_disks, moving_spheres, moving_triangles, shutter_steps
 from .rough_coat_transmittance import RES as ROUGH_COAT_RES
 from .rough_coat_transmittance import RoughCoat, rough_plastic_coat
+from .row_halves import in_halves
 from .surface_maps import link_maps, maps_record, needs_tangents
 from .tangents import transform_tangents, vertex_tangents
 from .tessellation import needs_tessellation, tessellate_shape
@@ -127,7 +128,8 @@ class CompiledScene:
     lights: np.ndarray  # (l, LIGHT_FLOAT4S, 4) float32
     light_cdf: np.ndarray  # (l,) float32: inclusive cumulative selection probability
     light_table: np.ndarray  # (l, 2) float32: alias table (keep probability, alias index as int bits)
-    tri_ng: np.ndarray  # (n, 4) float32: unit geometric normal, w = 1 where shading normals exist
+    # (n, 4) float32: unit geometric normal, w = 1 where shading normals exist (`tri_ng`), or the future of it
+    tri_ng_made: np.ndarray | Future[np.ndarray]
     tri_uvs: np.ndarray  # (n, 3, 2) float32: texture coordinates of the vertices
     textures: TextureAtlas  # texels, tex_info, tex_levels (kernels/textures/texture_lookup.cl)
     lane_tables: np.ndarray  # (LANE_TABLE_ROWS, LANE_TABLE_W) float32: lights and materials by field
@@ -204,29 +206,51 @@ class CompiledScene:
     disks: Disks = field(default_factory=Disks.none)
 
     @property
+    def tri_ng(self) -> np.ndarray:
+        """(n, 4) float32: each triangle's unit geometric normal, w = 1 where it has shading normals
+        (`triangle_normals`). compile_scene makes them on a thread of their own and returns
+        without waiting: the first use waits (SceneBuffers makes the (u, v) records first, beside them)."""
+        if isinstance(self.tri_ng_made, Future):
+            self.tri_ng_made = self.tri_ng_made.result()
+        return self.tri_ng_made
+
+    @tri_ng.setter
+    def tri_ng(self, value: np.ndarray) -> None:  # (a renderer swaps in the device's view of them: worker/render.py)
+        self.tri_ng_made = value
+
+    @property
     def n_lights(self) -> int:
         return int(self.lights.shape[0])
 
     @property
     def tri_uv_records(self) -> np.ndarray:
-        """(n, 8) float32 of kernels/scene/scene_data.cl: the vertices' (u, v), then the
-        (u, v) units per world unit, sqrt(uv area / area) (0 for a degenerate triangle), 0."""
-        rec = aligned_zeros((len(self.tri_uvs), scene_records.TRI_UV.words), np.float32)
-        rec[:, _UV : _UV + 6] = self.tri_uvs.reshape(-1, 6)
-        for at in range(0, len(rec), CHUNK_TRIANGLES):  # (float64 temporaries of a chunk at a time)
-            chunk = slice(at, at + CHUNK_TRIANGLES)
-            _uv_per_world(self.tri_uvs[chunk], self.triangles[chunk], rec[chunk])
-        rows = self.tangent_rows if self.tangent_rows is not None else np.full(len(rec), -1, np.int32)
-        rec[:, _TANGENTS] = np.asarray(rows, np.int32).view(np.float32)
-        colors = np.full(len(rec), -1, np.int32)
+        """(n, TRI_UV.words) float32 of kernels/scene/scene_data.cl: the vertices' (u, v), then the
+        (u, v) units per world unit, sqrt(uv area / area) (0 for a degenerate triangle), then the
+        rows of the tangents, colours and motion (int bits, -1: none)."""
+        n = len(self.tri_uvs)
+        rec = aligned_zeros((n, scene_records.TRI_UV.words), np.float32)
+        rows = np.asarray(self.tangent_rows, np.int32) if self.tangent_rows is not None else np.full(n, -1, np.int32)
+        colors = np.full(n, -1, np.int32)
         if len(self.tri_colors):  # their rows follow the normals' and the tangents'
-            colors = (3 * (len(rec) + len(self.tri_tangents)) + 3 * np.arange(len(rec))).astype(np.int32)
-        rec[:, _COLORS] = colors.view(np.float32)
-        motion = np.full(len(rec), -1, np.int32)
+            colors = (3 * (n + len(self.tri_tangents)) + 3 * np.arange(n)).astype(np.int32)
+        motion = np.full(n, -1, np.int32)
         if self.motion_rows is not None:  # their rows follow the colours'
-            base = 3 * (len(rec) + len(self.tri_tangents) + len(self.tri_colors))
+            base = 3 * (n + len(self.tri_tangents) + len(self.tri_colors))
             motion = np.where(self.motion_rows >= 0, base + self.motion_rows, -1).astype(np.int32)
-        rec[:, _MOTION] = motion.view(np.float32)
+        # A chunk at a time, every field of its records while they are in the cache (one pass over the
+        # records, not one per field: ~1/3 of the time on 1.3M triangles), the float64 temporaries of a
+        # chunk only. A chunk whose (u, v)s are all zero bits (a mesh without them) leaves its (u, v) and
+        # uv_per_world words the zeros they are (its (u, v) areas are all 0: uv_per_world is 0).
+        words = rec.view(np.int32)
+        for at in range(0, n, CHUNK_TRIANGLES):
+            chunk = slice(at, at + CHUNK_TRIANGLES)
+            uv = self.tri_uvs[chunk]
+            if uv.view(np.uint32).any():
+                rec[chunk, _UV : _UV + 6] = uv.reshape(-1, 6)
+                _uv_per_world(uv, self.triangles[chunk], rec[chunk])
+            words[chunk, _TANGENTS] = rows[chunk]
+            words[chunk, _COLORS] = colors[chunk]
+            words[chunk, _MOTION] = motion[chunk]
         return rec
 
 
@@ -501,12 +525,19 @@ def face_corners(rows: np.ndarray, faces: np.ndarray, aligned: bool = False) -> 
     # here instead (fancy indexing's: -len <= i < len; a negative index counts from the end)
     if faces.size and (int(faces.max()) >= len(rows) or int(faces.min()) < -len(rows)):
         raise IndexError(f"a face's index is out of bounds for {len(rows)} rows")
-    return np.take(rows, faces, axis=0, out=out, mode="wrap")
+
+    # in two halves at once (worker/row_halves.py): the other core is idle while the world transform's
+    # gathers run (a copy of rows: the same bits)
+    def gather(part: slice) -> None:
+        np.take(rows, faces[part], axis=0, out=out[part], mode="wrap")
+
+    in_halves(len(faces), gather)
+    return out
 
 
-def _shape_mesh(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
+def _shape_mesh(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
     """Object space, indexed: (v, 3) vertices, (n, 3) faces, optional (v, 3) vertex normals, and the
-    (n, 3, 2) (u, v) of each triangle's corners. Indexed so that the world transform runs once per
+    (n, 3, 2) (u, v) of each triangle's corners (None: a mesh without them, all zeros). Indexed so that the world transform runs once per
     vertex, not three times per triangle (a mesh has about half as many vertices as triangles)."""
     if isinstance(shape, Terrain) and shape.points is None:  # a CSV or .npy of the points, checked as the API checks it
         from service.settings import get_settings
@@ -531,9 +562,8 @@ def _shape_mesh(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarray, n
             assert shape.format is not None  # the contract fills it in from the file's suffix
             mesh = assets.mesh(shape.file, shape.asset, shape.format)  # (prefetched by render --in-process)
             v, f, n, uv = mesh.vertices, mesh.faces, mesh.normals, mesh.uvs
-        # (zeros: exact in float32; aligned, so that `_joined` takes a one-shape scene's as they are)
-        uvs = face_corners(uv, f) if uv is not None else aligned_zeros((len(f), 3, 2), np.float32)
-        return v, f, n, uvs
+        # (None: zero rows, that `_joined` leaves the zeros of a fresh array, never written)
+        return v, f, n, (face_corners(uv, f) if uv is not None else None)
     if isinstance(shape, Rectangle):
         return _RECT, _QUAD_TRIS, None, _QUAD_UVS
     if isinstance(shape, Quad):
@@ -576,23 +606,34 @@ def _file_vertex_colors(shape: Mesh, assets: AssetSource, n_vertices: int) -> np
     return ply_vertex_colors(assets.source_bytes(shape.file, shape.asset), n_vertices)
 
 
+@dataclass
+class Rows:
+    """A chunk for `_joined`: ``n`` rows that are all ``value`` (a shape's material and flags, its
+    number), written straight into the joined array: no array of its own to copy."""
+
+    n: int
+    value: object
+
+
 def _joined(chunks: list, row_shape: tuple, dtype) -> np.ndarray:
     """np.concatenate(chunks) into a new aligned array (worker/zero_copy.py: a device buffer
     can be made over it without a copy); the list is emptied as its chunks are copied. A chunk
     may be an int instead: that many rows of zeros, never written (their pages take no RAM:
-    `aligned_zeros`)."""
-    if len(chunks) == 1 and not isinstance(chunks[0], int):  # a scene of one shape: its array, when already as wanted
+    `aligned_zeros`), or `Rows`: rows of one value."""
+    if len(chunks) == 1 and isinstance(chunks[0], np.ndarray):  # a scene of one shape: its array, when already as wanted
         only = chunks[0]
         if only.dtype == dtype and only.shape[1:] == row_shape and is_aligned(only):
             return chunks.pop()
-    rows = [c if isinstance(c, int) else len(c) for c in chunks]
+    rows = [c if isinstance(c, int) else c.n if isinstance(c, Rows) else len(c) for c in chunks]
     make = aligned_zeros if any(isinstance(c, int) for c in chunks) else aligned_empty
     out = make((sum(rows), *row_shape), dtype)
     at = 0
     while chunks:
         c = chunks.pop(0)
-        n = c if isinstance(c, int) else len(c)
-        if not isinstance(c, int):
+        n = c if isinstance(c, int) else c.n if isinstance(c, Rows) else len(c)
+        if isinstance(c, Rows):
+            out[at : at + n] = c.value
+        elif not isinstance(c, int):
             out[at : at + n] = c
         at += n
     return out
@@ -671,7 +712,10 @@ def compile_scene(
             return named[m]
         return add_record(m, f"shapes[{si}].material")
 
-    tri_chunks, uv_chunks, info_chunks, owner_chunks = [], [], [], []
+    tri_chunks: list[np.ndarray] = []
+    uv_chunks: list[np.ndarray | int] = []  # an int: that many zero rows (a mesh without (u, v)s)
+    info_chunks: list[np.ndarray | Rows] = []
+    owner_chunks: list[np.ndarray | Rows] = []
     nrm_chunks: list[np.ndarray | int] = []
     tan_chunks: list[np.ndarray | None] = []  # per triangle shape: its vertex tangents, where its material needs them
     col_chunks: list[np.ndarray | None] = []  # per triangle shape: its vertex colours (a mesh's `colors`), or None
@@ -711,18 +755,19 @@ def compile_scene(
             sphere_info.append((mat, -1, emission, flags))
             continue
         if isinstance(shape, Disk):
-            world32, uvs, parts = _disk_square(shape)
+            world32, disk_uvs, parts = _disk_square(shape)
             disk_parts.append((n_tris, *parts))
             n_tris += 2
             tri_chunks.append(world32)
             tan_chunks.append(None)  # (the contract refuses normal maps on disks)
             nrm_chunks.append(2)  # (zero rows)
-            uv_chunks.append(uvs)
+            uv_chunks.append(disk_uvs)
             col_chunks.append(None)
             info_chunks.append(np.array([(mat, -1, emission, flags | PRIM_FLAG_DISK)] * 2, np.int32))
             owner_chunks.append(np.full(2, si, np.int32))
             continue
-        verts, faces, vnrms, uvs = _shape_mesh(shape, assets, scene)
+        verts, faces, vnrms, corners_uv = _shape_mesh(shape, assets, scene)
+        uvs: np.ndarray | None = corners_uv
         matrix = shape.matrix()
         given_tangents = None
         if isinstance(shape, Mesh) and shape.tangents is not None and not needs_tessellation(shape):
@@ -737,7 +782,7 @@ def compile_scene(
         flip = (np.linalg.det(matrix[:3, :3]) < 0) != shape.flip_normals
         if flip:
             faces = faces[:, [0, 2, 1]]
-            uvs = uvs[:, [0, 2, 1]]
+            uvs = uvs[:, [0, 2, 1]] if uvs is not None else None
             if given_tangents is not None:
                 given_tangents = given_tangents[:, [0, 2, 1]]
             if colors is not None:
@@ -765,18 +810,16 @@ def compile_scene(
         tri_chunks.append(world32)
         tangents = None
         if needs_tangents(models[mat]):
-            tangents = given_tangents if given_tangents is not None else vertex_tangents(face_corners(world_v, faces), normals, uvs)
+            corner_uvs = uvs if uvs is not None else np.zeros((len(faces), 3, 2), np.float32)
+            tangents = given_tangents if given_tangents is not None else vertex_tangents(face_corners(world_v, faces), normals, corner_uvs)
         tan_chunks.append(tangents)
         nrm_chunks.append(nrm4)
-        uv_chunks.append(np.asarray(uvs, np.float32))
+        uv_chunks.append(len(faces) if uvs is None else np.asarray(uvs, np.float32))
         col_chunks.append(colors)
-        info = aligned_empty((len(world), 4), np.int32)  # (aligned: `_joined` takes a one-shape scene's as it is)
-        info[:] = (mat, -1, emission, flags | (PRIM_FLAG_VERTEX_COLOR if colors is not None else 0))
-        info_chunks.append(info)
-        owned = aligned_empty(len(world), np.int32)
-        owned[:] = si
-        owner_chunks.append(owned)
-        del world, world32, world_v, nrm4, normals, uvs, info, owned, verts, faces, vnrms  # the chunks hold what is kept
+        # rows of one value each, written once: into the joined array (`_joined`)
+        info_chunks.append(Rows(len(world), (mat, -1, emission, flags | (PRIM_FLAG_VERTEX_COLOR if colors is not None else 0))))
+        owner_chunks.append(Rows(len(world), si))
+        del world, world32, world_v, nrm4, normals, uvs, verts, faces, vnrms  # the chunks hold what is kept
 
     # each joined array's chunks let go before the next is joined: a mesh scene's peak memory
     chunk_lengths = [len(c) for c in tri_chunks]
@@ -785,8 +828,9 @@ def compile_scene(
     tri_uvs = _joined(uv_chunks, (3, 2), np.float32)
     tri_info = _joined(info_chunks, (4,), np.int32)
     owner = _joined(owner_chunks, (), np.int32)
-    # The geometric normals (float64 arithmetic, ~0.2 s on 1.3M triangles) on a thread of their own:
-    # numpy lets go of the GIL in its loops, so they overlap the rest of this function.
+    # The geometric normals (float64 arithmetic, ~0.07 CPU-s on 1.3M triangles) on a thread of their own:
+    # numpy lets go of the GIL in its loops, so they overlap the rest of this function and what its
+    # caller does before it uses them (`CompiledScene.tri_ng` waits: SceneBuffers makes the (u, v) records first).
     normals_pool = ThreadPoolExecutor(1, thread_name_prefix="clfarm-normals")
     tri_ng = normals_pool.submit(triangle_normals, triangles, tri_normals)
     normals_pool.shutdown(wait=False)
@@ -826,9 +870,7 @@ def compile_scene(
         frame_area = lights[mean, 1, 3].astype(np.float64)
         power[mean] = np.where(frame_area > 0, power[mean] * moved.mean_area[mean] / np.where(frame_area > 0, frame_area, 1.0), power[mean])
     if len(moved.keyed):  # and keyed point lights for their mean power over the steps (dark at k, lit in the shutter)
-        lo, hi = _bounds(triangles, spheres_a)
-        radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-3)
-        power[moved.keyed] = mean_power(lights[moved.keyed, 0, 0], moved.keyed_states, radius)
+        power[moved.keyed] = mean_power(lights[moved.keyed, 0, 0], moved.keyed_states, _scene_radius(triangles, spheres_a))
     # (one pass in numpy: a Python loop over the records took 0.5 s for 400k emitting triangles)
     found = np.nonzero(np.trunc(lights[:, 0, 0]) == LIGHT_ENVIRONMENT)[0]
     env = int(found[-1]) if len(found) else -1
@@ -867,7 +909,7 @@ def compile_scene(
         lights=lights,
         light_cdf=cdf.astype(np.float32),
         light_table=light_table,
-        tri_ng=tri_ng.result(),
+        tri_ng_made=tri_ng,  # (not waited for: `CompiledScene.tri_ng`)
         tri_uvs=tri_uvs,
         textures=atlas.finish(),
         lane_tables=lane_tables(triangles, spheres_a, lights, light_table, materials_a),
@@ -985,8 +1027,9 @@ def _lights(scene, triangles, tri_info, spheres, sphere_info, emissions, envmap,
         rec["position"] = light.position
         recs.append(rec)
         power.append(np.array([4.0 * math.pi * luminance(light.intensity)]))
-    lo, hi = _bounds(triangles, spheres)
-    radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-3)
+    # the scene's bounding radius, for the directional lights' and the environment's power: made only
+    # for those (a pass over every triangle: ~20 ms on 1.3M, on the preparation's critical path)
+    radius = _scene_radius(triangles, spheres) if scene.directional_lights() or scene.environment() is not None else 0.0
     for light in scene.spot_lights():
         rec = np.zeros(1, LIGHT_DTYPE)
         rec["type"] = LIGHT_SPOT
@@ -1039,6 +1082,12 @@ def _disk_lights(disks: Disks, tri_info: np.ndarray, emissions: np.ndarray, base
     rec["le"], rec["area"] = le, area
     tri_info[ids[:, 0], 1] = tri_info[ids[:, 1], 1] = base + np.arange(len(ids), dtype=np.int32)
     return rec, (0.2126 * le[:, 0] + 0.7152 * le[:, 1] + 0.0722 * le[:, 2]) * area
+
+
+def _scene_radius(triangles: np.ndarray, spheres: np.ndarray) -> float:
+    """Half the diagonal of the scene's bounds (at least 1e-3)."""
+    lo, hi = _bounds(triangles, spheres)
+    return max(0.5 * float(np.linalg.norm(hi - lo)), 1e-3)
 
 
 def _bounds(triangles: np.ndarray, spheres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
