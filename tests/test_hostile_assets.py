@@ -218,3 +218,19 @@ def test_vertex_colours_a_ply_lacks_are_refused_at_submit(http):
     d = mesh_scene(upload(http, head.encode() + body), "ply")
     d["shapes"][3]["vertex_colors"] = True
     refused(http, d, "shapes[3].vertex_colors", "no vertex colours")
+
+
+ASCII_PLY = (
+    "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+    "element face 2\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n{face}\n"
+)
+
+
+def test_an_ascii_ply_face_claiming_more_corners_than_it_gives_is_refused(http, tmp_path):
+    path = tmp_path / "liar.ply"
+    path.write_text(ASCII_PLY.format(face="255 0 1 2"))
+    with pytest.raises(MeshFileError, match=r"liar\.ply: .*face 1 claims 255 corners but its line gives 3"):
+        load_mesh(path, "ply")
+    assert len(load_mesh(ASCII_PLY.format(face="3 2 1 0").encode(), "ply").faces) == 2  # honest lines still read
+    bad = upload(http, ASCII_PLY.format(face="255 0 1 2").encode())
+    refused(http, mesh_scene(bad, "ply"), "shapes[3].asset", "face 1 claims 255 corners")

@@ -97,15 +97,16 @@ def load_mesh(source: str | Path | bytes, format: str, max_coordinate: float | N
     if fmt not in ("obj", "ply"):
         raise MeshFileError(f"unsupported mesh format {format!r} (obj or ply)")
     data = _read(source)
+    named = "" if isinstance(source, (bytes, bytearray)) else f"{source}: "  # bytes: the caller names the file
     try:
         try:
             mesh = _obj_fast(data) if fmt == "obj" else _ply_fast(data)
         except _Unsupported:
             mesh = _load_general(data, fmt)
-    except MeshFileError:
-        raise
+    except MeshFileError as e:
+        raise MeshFileError(f"{named}{e}") from None
     except Exception as e:  # the loaders raise many kinds on malformed input
-        raise MeshFileError(f"cannot parse {fmt.upper()} mesh: {e}") from None
+        raise MeshFileError(f"{named}cannot parse {fmt.upper()} mesh: {e}") from None
     return _checked(mesh, max_coordinate)
 
 
@@ -472,10 +473,47 @@ def _ply_type(name: str, order: str) -> np.dtype:
     return np.dtype(order + _PLY_TYPES[name])
 
 
+def _ply_ascii_faces_check(data: bytes, elements: list, at: int) -> None:
+    """MeshFileError naming the first ASCII PLY face whose line does not hold the corners its count claims
+    (trimesh reads such a line as what it does hold: ``255 0 1 2`` became a triangle). Records are one per
+    line (the PLY layout); where an element before the faces has a list property, or the face element has
+    more than one, the lines cannot be told apart by counting and the check is left out."""
+    lines = iter(line for line in data[at:].split(b"\n") if line.strip())
+    for name, count, props in elements:
+        lists = [i for i, p in enumerate(props) if p[0] == "list"]
+        if name != "face":
+            if lists:
+                return
+            for _ in range(count):
+                if next(lines, None) is None:
+                    return  # truncation: the general reader names it
+            continue
+        if len(lists) != 1:
+            return
+        head, tail = lists[0], len(props) - lists[0] - 1
+        for k in range(count):
+            line = next(lines, None)
+            if line is None:
+                raise MeshFileError(f"cannot parse PLY mesh: the header declares {count} faces, the file ends at face {k}")
+            words = line.split()
+            try:
+                corners = int(words[head])
+            except (IndexError, ValueError):
+                raise MeshFileError(f"cannot parse PLY mesh: face {k} has no corner count") from None
+            if len(words) != head + 1 + corners + tail:
+                raise MeshFileError(
+                    f"cannot parse PLY mesh: face {k} claims {corners} corners but its line gives {len(words) - head - 1 - tail}"
+                )
+        return
+
+
 def _ply_fast(data: bytes) -> MeshData:
     fmt, elements, at = _ply_header(data)
+    if fmt == "ascii":
+        _ply_ascii_faces_check(data, elements, at)
+        raise _Unsupported  # ascii: the general reader, once its face lines hold what they claim
     if fmt not in ("binary_little_endian", "binary_big_endian"):
-        raise _Unsupported  # ascii: the general reader
+        raise _Unsupported
     order = "<" if fmt == "binary_little_endian" else ">"
     vertex = face = None
     for name, count, props in elements:
