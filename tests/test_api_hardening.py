@@ -132,3 +132,18 @@ def test_import_overrides_of_the_wrong_type_are_422(http, overrides, error):
     r = http.post("/v1/jobs", json={"import": {"format": "mitsuba", "asset": sha, "name": "s.xml"}, "overrides": overrides})
     assert r.status_code == 422, r.text
     assert any(e.startswith(error) for e in r.json()["errors"]), r.json()["errors"]
+
+
+@pytest.mark.parametrize("content_type", ["text/plain", None, "application/x-www-form-urlencoded"])
+def test_a_scene_not_sent_as_json_is_415_naming_the_type(http, content_type):
+    """openapi.yaml documents the scene as application/json only; another type (or none) was parsed anyway."""
+    before = jobs_total(http)
+    headers = {"content-type": content_type} if content_type else {}
+    r = http.post("/v1/jobs", content=json.dumps(tiny_scene()), headers=headers)
+    assert r.status_code == 415, r.text
+    said = f"Content-Type '{content_type}'" if content_type else "no Content-Type"
+    assert r.json()["errors"] == [f"content-type: {said} is not accepted (accepted: application/json)"]
+    assert jobs_total(http) == before
+    ok = http.post("/v1/jobs", content=json.dumps(tiny_scene()), headers={"content-type": "Application/JSON; charset=utf-8"})
+    assert ok.status_code == 201, ok.text
+    http.delete(f"/v1/jobs/{ok.json()['id']}")
