@@ -503,13 +503,16 @@ def fetch(
     """Download a finished job's EXR; a sequence's frames, each run of # in -o being the zero-padded frame number."""
     from .cli_frames import fetch_frames
     from .frame_ranges import has_pattern
-    from .output_files import check_writable
+    from .output_files import check_fetched_format, check_writable
 
+    check_fetched_format("-o", output, "frame")  # before the farm is asked anything (a pattern's suffix is its files')
+    if preview:
+        check_fetched_format("--preview", preview, "preview")
     with _client(_settings(ctx)) as client:
         if frame is None and not has_pattern(str(output)) and int(client.job(job, tiles=False).get("frames") or 1) == 1:
-            check_writable("-o", output)
+            check_writable("-o", output, "frame", fetched=True)
             if preview:
-                check_writable("--preview", preview)
+                check_writable("--preview", preview, "preview", fetched=True)
             size = client.fetch_image(job, output)  # a still, as ever
             if preview:
                 client.fetch_preview(job, preview)
@@ -1043,9 +1046,10 @@ def _render(
     startup_timeline.mark("scene validated")
     check_named_files(validated, scene.parent, allow_outside=allow_outside)
     # and the files it writes, before a render that could take minutes is lost at its end
-    check_writable("-o", output, image="frame")
+    # a farm's files are downloaded as they are (EXR, PNG); in process any format OpenImageIO writes
+    check_writable("-o", output, image="frame", fetched=not in_process)
     if preview:
-        check_writable("--preview", preview, image="preview")
+        check_writable("--preview", preview, image="preview", fetched=not in_process)
     if in_process:
         _render_in_process(settings, validated, output, preview, head_start)
         return

@@ -24,12 +24,17 @@ _FRAME_SUFFIXES = (".exr",)
 _PREVIEW_SUFFIXES = (".png", ".jpg", ".jpeg", ".exr", ".tif", ".tiff")
 
 
-def check_writable(option: str, path: Path, image: str | None = None) -> None:
+# What the farm sends (GET .../image.exr, .../preview.png): files written as they come, never converted.
+FETCHED_SUFFIXES = {"frame": ".exr", "preview": ".png"}
+
+
+def check_writable(option: str, path: Path, image: str | None = None, fetched: bool = False) -> None:
     """Raise `OutputPathError` naming ``option`` (e.g. ``-o``) unless a file can be written in
     ``path``'s folder (created if missing, as the writers do) and ``path`` is not a folder.
     ``image``: ``"frame"`` (the multi-channel float EXR) or ``"preview"`` (an 8-bit RGB image): the
     file name must also name a format OpenImageIO writes that way (a render wrote ``-o out.png`` or
-    ``-o out`` only to fail at its end, the image lost)."""
+    ``-o out`` only to fail at its end, the image lost). ``fetched``: the image is the farm's file,
+    downloaded as it is (`check_fetched_format`)."""
     folder = path.parent if str(path.parent) else Path(".")
     try:
         if path.is_dir():
@@ -44,6 +49,18 @@ def check_writable(option: str, path: Path, image: str | None = None) -> None:
         raise OutputPathError(f"{option} {path}: cannot be written ({e.strerror or e})") from None
     if image is not None:
         check_image_format(option, path, image)
+        if fetched:
+            check_fetched_format(option, path, image)
+
+
+def check_fetched_format(option: str, path: Path, image: str) -> None:
+    """`OutputPathError` unless ``path`` ends in the suffix of the file the farm sends for ``image``
+    (``frame``: .exr, ``preview``: .png): the download is written as it comes, so ``fetch -o x.png``
+    wrote EXR bytes into a .png. Checked before anything is downloaded."""
+    want = FETCHED_SUFFIXES[image]
+    if path.suffix.lower() != want:
+        what = "the frame as OpenEXR" if image == "frame" else "the preview as PNG"
+        raise OutputPathError(f"{option} {path}: the farm sends {what}, written as it comes: name the file *{want}")
 
 
 def check_image_format(option: str, path: Path, image: str) -> None:

@@ -248,6 +248,25 @@ def test_an_output_that_cannot_be_written_is_named_before_the_render(scene_file,
     assert not (tmp_path / "out.exr").exists()
 
 
+def test_a_download_into_a_file_named_for_another_format_is_refused_before_it(scene_file, tmp_path):
+    """The farm's EXR and PNG are written as they come: ``fetch -o x.png`` wrote EXR bytes into a .png. Exit 2
+    naming the option before the farm is asked anything (its URL here answers nothing), as render on a farm."""
+    nowhere = {"CLFARM_URL": f"http://127.0.0.1:{free_port()}"}
+    cases = [
+        (("fetch", "abc123", "-o", tmp_path / "x.png"), "-o", "the farm sends the frame as OpenEXR"),
+        (("fetch", "abc123", "-o", tmp_path / "shot.####.tif"), "-o", "name the file *.exr"),
+        (("fetch", "abc123", "-o", tmp_path / "x.exr", "--preview", tmp_path / "p.jpg"), "--preview", "the preview as PNG"),
+        (("render", scene_file, "-o", tmp_path / "x.tif"), "-o", "the farm sends the frame as OpenEXR"),
+        (("render", scene_file, "-o", tmp_path / "x.exr", "--preview", tmp_path / "p.jpg"), "--preview", "name the file *.png"),
+    ]
+    for args, option, why in cases:
+        r = clfarm_in_process(*args, env=nowhere)
+        text = " ".join(r.stderr.split())
+        assert r.exit_code == 2, (args, r.stdout, r.stderr)
+        assert text.startswith(f"{option} ") and why in text and "Traceback" not in r.stderr + r.stdout, text
+    assert not list(tmp_path.glob("x.*")) and not list(tmp_path.glob("p.*"))
+
+
 def test_client_commands_against_a_running_farm(shared_farm, scene_file, tmp_path):
     env = {"CLFARM_URL": shared_farm.url}
 
