@@ -147,3 +147,13 @@ def test_a_scene_not_sent_as_json_is_415_naming_the_type(http, content_type):
     ok = http.post("/v1/jobs", content=json.dumps(tiny_scene()), headers={"content-type": "Application/JSON; charset=utf-8"})
     assert ok.status_code == 201, ok.text
     http.delete(f"/v1/jobs/{ok.json()['id']}")
+
+
+def test_an_integer_of_thousands_of_digits_on_the_refine_route_is_422(http):
+    """FastAPI answered a JSON integer past Python's 4300 digits with a bare 400 (json.loads raises a plain ValueError).
+    (The other JSON body route, PATCH /v1/jobs/{id}, reads at most 4096 bytes: 413 before any parse.)"""
+    jid = http.post("/v1/jobs", json=tiny_scene()).json()["id"]
+    r = http.post(f"/v1/jobs/{jid}/refine", content='{"add_spp": ' + "9" * 5000 + "}", headers={"content-type": "application/json"})
+    assert r.status_code == 422, r.text
+    assert any(e.startswith("body: not valid JSON: ") and "4300 digits" in e for e in r.json()["errors"]), r.json()
+    http.delete(f"/v1/jobs/{jid}")

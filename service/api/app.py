@@ -78,6 +78,10 @@ def _install_error_handlers(app: FastAPI, redact: Redactor) -> None:
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, e: StarletteHTTPException):
+        if e.status_code == 400 and isinstance(e.__cause__, ValueError):
+            # FastAPI's body parse: a JSON integer past Python's 4300 digits (or bytes not UTF-8) is a
+            # ValueError that is no JSONDecodeError, which FastAPI answers with a bare 400; a 422 as for any bad body
+            return body(request, 422, "the request is invalid", [f"body: not valid JSON: {e.__cause__}"])
         return body(request, e.status_code, str(e.detail), [str(e.detail)], e.headers)
 
     @app.exception_handler(redis.RedisError)
