@@ -157,3 +157,20 @@ def test_an_integer_of_thousands_of_digits_on_the_refine_route_is_422(http):
     assert r.status_code == 422, r.text
     assert any(e.startswith("body: not valid JSON: ") and "4300 digits" in e for e in r.json()["errors"]), r.json()
     http.delete(f"/v1/jobs/{jid}")
+
+
+@pytest.mark.parametrize(
+    "method, path, allowed",
+    [
+        ("PUT", "/v1/jobs", {"GET", "POST"}),  # (two routes of one path: Starlette names the first one's methods)
+        ("POST", "/v1/jobs/abcdef", {"GET", "PATCH", "DELETE"}),
+        ("GET", "/v1/jobs/abcdef/refine", {"POST"}),
+        ("GET", "/v1/session", {"POST", "DELETE"}),
+    ],
+)
+def test_405_names_the_allowed_methods(http, method, path, allowed):
+    """RFC 9110: a 405 carries Allow, listing every method of every route of that path."""
+    r = http.request(method, path)
+    assert r.status_code == 405, (r.status_code, r.text)
+    assert "Allow" in r.headers, dict(r.headers)
+    assert set(r.headers["Allow"].split(", ")) == allowed | ({"HEAD"} if "GET" in allowed else set()), r.headers["Allow"]

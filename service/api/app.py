@@ -62,6 +62,25 @@ def _field(loc: tuple) -> str:
     return out
 
 
+_METHODS = ("GET", "HEAD", "POST", "PUT", "PATCH", "DELETE")
+
+
+def _allowed_methods(request: Request) -> str:
+    """The ``Allow`` of a 405: each method some route of the request's path takes in full (Starlette names
+    only the first route's, and a path such as /v1/jobs/{id} has one route per method). Asked of the
+    router as a request would, method by method: only a 405 pays for it."""
+    from starlette.routing import Match
+
+    def takes(method: str) -> bool:
+        scope = {**request.scope, "method": method}
+        return any(route.matches(scope)[0] == Match.FULL for route in request.app.router.routes)
+
+    allowed = {m for m in _METHODS if takes(m)}
+    if "GET" in allowed:
+        allowed.add("HEAD")  # every GET answers HEAD (service/api/head_requests.py)
+    return ", ".join(m for m in _METHODS if m in allowed)
+
+
 def _install_error_handlers(app: FastAPI, redact: Redactor) -> None:
     def body(request: Request, status: int, detail: str, errors: list[str], headers: Mapping[str, str] | None = None) -> JSONResponse:
         """Every error body (problem details), with the server's paths taken out (whoever raised it)."""
@@ -82,7 +101,10 @@ def _install_error_handlers(app: FastAPI, redact: Redactor) -> None:
             # FastAPI's body parse: a JSON integer past Python's 4300 digits (or bytes not UTF-8) is a
             # ValueError that is no JSONDecodeError, which FastAPI answers with a bare 400; a 422 as for any bad body
             return body(request, 422, "the request is invalid", [f"body: not valid JSON: {e.__cause__}"])
-        return body(request, e.status_code, str(e.detail), [str(e.detail)], e.headers)
+        headers = e.headers
+        if e.status_code == 405:
+            headers = {**(headers or {}), "Allow": _allowed_methods(request)}
+        return body(request, e.status_code, str(e.detail), [str(e.detail)], headers)
 
     @app.exception_handler(redis.RedisError)
     async def redis_down(request: Request, e: redis.RedisError):
