@@ -324,3 +324,25 @@ def test_the_event_stream_follows_a_job_across_an_api_restart(restarted):
     assert not thread.is_alive() and not errors, errors
     kind, payload = seen[-1]
     assert kind in ("state", "snapshot") and payload["state"] == "done", seen[-3:]
+
+
+def test_the_api_logs_one_line_when_redis_goes_and_one_when_it_is_back(tmp_path):
+    """`clfarm serve` answered 503 with Redis down but its console said nothing useful: one WARNING when it goes
+    (not one per request), one INFO when the watcher's ping is answered again."""
+    with start_farm(tmp_path, workers=0) as farm:
+        log = farm.logs / "api.log"
+        farm.redis.stop()
+        for _ in range(4):
+            assert farm.client.http.get("/v1/jobs").status_code == 503
+        farm.redis.start()
+        deadline = time.monotonic() + 15
+        while "Redis is reachable again" not in log.read_text() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        lines = log.read_text().splitlines()
+        assert farm.client.http.get("/v1/jobs").status_code == 200
+    gone = [line for line in lines if "Redis is unreachable" in line]
+    assert len(gone) == 1 and "WARNING" in gone[0] and "answer 503 until it is back" in gone[0], lines
+    back = [line for line in lines if "Redis is reachable again" in line]
+    assert len(back) == 1 and "INFO" in back[0], lines
+    assert lines.index(gone[0]) < lines.index(back[0])
+    assert not any("Redis error" in line for line in lines), lines  # the other three requests: DEBUG

@@ -49,6 +49,7 @@ from .http_caching import ConditionalGet
 from .http_metrics import HttpMetrics
 from .problem_details import document_problems, problem_response
 from .redaction import Redactor
+from .redis_outage import RedisOutage
 from .request_body import BodyIdleTimeout
 from .routes import assets, dashboard, events, frames, health, jobs, me, metrics, photons, prepared, refine, results, tile_logs, workers
 
@@ -108,7 +109,10 @@ def _install_error_handlers(app: FastAPI, redact: Redactor) -> None:
 
     @app.exception_handler(redis.RedisError)
     async def redis_down(request: Request, e: redis.RedisError):
-        log.warning("Redis error: %s", e)
+        outage = getattr(request.app.state, "redis_outage", None)
+        if outage is None:  # (one per app: the first error creates it, with the farm's ping)
+            outage = request.app.state.redis_outage = RedisOutage(request.app.state.farm.queue.ping)
+        outage.failed(e)  # one line when Redis goes, one when it is back: not one per request
         msg = f"Redis is unavailable: {e}"
         return body(request, 503, msg, [msg], {"Retry-After": "1"})
 

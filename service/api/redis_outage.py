@@ -1,0 +1,43 @@
+"""One log line when the API loses Redis, and one when it has it back (not one per request).
+
+While Redis is unreachable every request that needs it answers 503 (service/api/app.py). The
+first such error logs a WARNING naming the error; the ones after it are DEBUG. A watcher then
+pings Redis every ``interval`` seconds (off the event loop) and logs at INFO when it answers
+again, so the console says when the farm recovered even if no request came in the meantime.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import Callable
+
+log = logging.getLogger("clfarm.api")
+
+
+class RedisOutage:
+    def __init__(self, ping: Callable[[], bool], interval: float = 1.0):
+        self.ping = ping
+        self.interval = interval
+        self.down = False
+        self._watcher: asyncio.Task | None = None
+
+    def failed(self, error: Exception) -> None:
+        """A request hit ``error`` talking to Redis (called on the event loop)."""
+        if self.down:
+            log.debug("Redis error: %s", error)
+            return
+        self.down = True
+        log.warning("Redis is unreachable (%s): requests that need it answer 503 until it is back", error)
+        self._watcher = asyncio.get_running_loop().create_task(self._watch())
+
+    async def _watch(self) -> None:
+        while True:
+            await asyncio.sleep(self.interval)
+            try:
+                if await asyncio.to_thread(self.ping):
+                    break
+            except Exception:  # (still down: any redis-py error, a socket not there yet)
+                continue
+        self.down = False
+        log.info("Redis is reachable again")
