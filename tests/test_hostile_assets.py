@@ -13,6 +13,7 @@ from __future__ import annotations
 import bz2
 import gzip
 import io
+import json
 import tracemalloc
 
 import httpx
@@ -234,3 +235,10 @@ def test_an_ascii_ply_face_claiming_more_corners_than_it_gives_is_refused(http, 
     assert len(load_mesh(ASCII_PLY.format(face="3 2 1 0").encode(), "ply").faces) == 2  # honest lines still read
     bad = upload(http, ASCII_PLY.format(face="255 0 1 2").encode())
     refused(http, mesh_scene(bad, "ply"), "shapes[3].asset", "face 1 claims 255 corners")
+    from inprocess_cli import clfarm_in_process
+
+    scene = tiny_scene()
+    scene["shapes"].append({"type": "mesh", "file": "liar.ply", "format": "ply"})
+    (tmp_path / "s.json").write_text(json.dumps(scene))
+    r = clfarm_in_process("render", tmp_path / "s.json", "-o", tmp_path / "o.exr", "--in-process")
+    assert r.exit_code == 2 and "liar.ply: cannot parse PLY mesh: face 1 claims 255" in " ".join(r.output.split()), r.output

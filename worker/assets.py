@@ -90,7 +90,17 @@ class AssetSource:
         pending = self._meshes.pop((file, asset, fmt), None)
         if pending is not None:
             return pending.result()
-        return load_mesh(self.source_bytes(file, asset), fmt)
+        return self._load_mesh(load_mesh, file, asset, fmt)
+
+    def _load_mesh(self, load_mesh, file: str | None, asset: str | None, fmt: str) -> MeshData:
+        """``load_mesh`` of the source, its error naming the file (or asset) it is about: the bytes
+        reach the loader without their name."""
+        from service.scene.meshfile import MeshFileError
+
+        try:
+            return load_mesh(self.source_bytes(file, asset), fmt)
+        except MeshFileError as e:
+            raise MeshFileError(f"{file or f'asset {asset}'}: {e}") from None
 
     def prefetch_meshes(self, keys: Iterable[MeshKey]) -> None:
         """Start loading these (file, asset, format) meshes, one after another, on a daemon
@@ -111,7 +121,7 @@ class AssetSource:
                 if not future.set_running_or_notify_cancel():
                     continue
                 try:
-                    future.set_result(load_mesh(self.source_bytes(file, asset), fmt))
+                    future.set_result(self._load_mesh(load_mesh, file, asset, fmt))
                     mark(f"mesh {file or asset} loaded")
                 except BaseException as e:  # handed to `mesh`'s caller, raised there
                     future.set_exception(e)
