@@ -132,3 +132,45 @@ def test_import_overrides_of_the_wrong_type_are_422(http, overrides, error):
     r = http.post("/v1/jobs", json={"import": {"format": "mitsuba", "asset": sha, "name": "s.xml"}, "overrides": overrides})
     assert r.status_code == 422, r.text
     assert any(e.startswith(error) for e in r.json()["errors"]), r.json()["errors"]
+
+
+@pytest.mark.parametrize("content_type", ["text/plain", None, "application/x-www-form-urlencoded"])
+def test_a_scene_not_sent_as_json_is_415_naming_the_type(http, content_type):
+    """openapi.yaml documents the scene as application/json only; another type (or none) was parsed anyway."""
+    before = jobs_total(http)
+    headers = {"content-type": content_type} if content_type else {}
+    r = http.post("/v1/jobs", content=json.dumps(tiny_scene()), headers=headers)
+    assert r.status_code == 415, r.text
+    said = f"Content-Type '{content_type}'" if content_type else "no Content-Type"
+    assert r.json()["errors"] == [f"content-type: {said} is not accepted (accepted: application/json)"]
+    assert jobs_total(http) == before
+    ok = http.post("/v1/jobs", content=json.dumps(tiny_scene()), headers={"content-type": "Application/JSON; charset=utf-8"})
+    assert ok.status_code == 201, ok.text
+    http.delete(f"/v1/jobs/{ok.json()['id']}")
+
+
+def test_an_integer_of_thousands_of_digits_on_the_refine_route_is_422(http):
+    """FastAPI answered a JSON integer past Python's 4300 digits with a bare 400 (json.loads raises a plain ValueError).
+    (The other JSON body route, PATCH /v1/jobs/{id}, reads at most 4096 bytes: 413 before any parse.)"""
+    jid = http.post("/v1/jobs", json=tiny_scene()).json()["id"]
+    r = http.post(f"/v1/jobs/{jid}/refine", content='{"add_spp": ' + "9" * 5000 + "}", headers={"content-type": "application/json"})
+    assert r.status_code == 422, r.text
+    assert any(e.startswith("body: not valid JSON: ") and "4300 digits" in e for e in r.json()["errors"]), r.json()
+    http.delete(f"/v1/jobs/{jid}")
+
+
+@pytest.mark.parametrize(
+    "method, path, allowed",
+    [
+        ("PUT", "/v1/jobs", {"GET", "POST"}),  # (two routes of one path: Starlette names the first one's methods)
+        ("POST", "/v1/jobs/abcdef", {"GET", "PATCH", "DELETE"}),
+        ("GET", "/v1/jobs/abcdef/refine", {"POST"}),
+        ("GET", "/v1/session", {"POST", "DELETE"}),
+    ],
+)
+def test_405_names_the_allowed_methods(http, method, path, allowed):
+    """RFC 9110: a 405 carries Allow, listing every method of every route of that path."""
+    r = http.request(method, path)
+    assert r.status_code == 405, (r.status_code, r.text)
+    assert "Allow" in r.headers, dict(r.headers)
+    assert set(r.headers["Allow"].split(", ")) == allowed | ({"HEAD"} if "GET" in allowed else set()), r.headers["Allow"]

@@ -49,6 +49,7 @@ from .http_caching import ConditionalGet
 from .http_metrics import HttpMetrics
 from .problem_details import document_problems, problem_response
 from .redaction import Redactor
+from .redis_outage import RedisOutage
 from .request_body import BodyIdleTimeout
 from .routes import assets, dashboard, events, frames, health, jobs, me, metrics, photons, prepared, refine, results, tile_logs, workers
 
@@ -60,6 +61,25 @@ def _field(loc: tuple) -> str:
     for part in loc:
         out += f"[{part}]" if isinstance(part, int) else (("." if out else "") + str(part))
     return out
+
+
+_METHODS = ("GET", "HEAD", "POST", "PUT", "PATCH", "DELETE")
+
+
+def _allowed_methods(request: Request) -> str:
+    """The ``Allow`` of a 405: each method some route of the request's path takes in full (Starlette names
+    only the first route's, and a path such as /v1/jobs/{id} has one route per method). Asked of the
+    router as a request would, method by method: only a 405 pays for it."""
+    from starlette.routing import Match
+
+    def takes(method: str) -> bool:
+        scope = {**request.scope, "method": method}
+        return any(route.matches(scope)[0] == Match.FULL for route in request.app.router.routes)
+
+    allowed = {m for m in _METHODS if takes(m)}
+    if "GET" in allowed:
+        allowed.add("HEAD")  # every GET answers HEAD (service/api/head_requests.py)
+    return ", ".join(m for m in _METHODS if m in allowed)
 
 
 def _install_error_handlers(app: FastAPI, redact: Redactor) -> None:
@@ -78,11 +98,21 @@ def _install_error_handlers(app: FastAPI, redact: Redactor) -> None:
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, e: StarletteHTTPException):
-        return body(request, e.status_code, str(e.detail), [str(e.detail)], e.headers)
+        if e.status_code == 400 and isinstance(e.__cause__, ValueError):
+            # FastAPI's body parse: a JSON integer past Python's 4300 digits (or bytes not UTF-8) is a
+            # ValueError that is no JSONDecodeError, which FastAPI answers with a bare 400; a 422 as for any bad body
+            return body(request, 422, "the request is invalid", [f"body: not valid JSON: {e.__cause__}"])
+        headers = e.headers
+        if e.status_code == 405:
+            headers = {**(headers or {}), "Allow": _allowed_methods(request)}
+        return body(request, e.status_code, str(e.detail), [str(e.detail)], headers)
 
     @app.exception_handler(redis.RedisError)
     async def redis_down(request: Request, e: redis.RedisError):
-        log.warning("Redis error: %s", e)
+        outage = getattr(request.app.state, "redis_outage", None)
+        if outage is None:  # (one per app: the first error creates it, with the farm's ping)
+            outage = request.app.state.redis_outage = RedisOutage(request.app.state.farm.queue.ping)
+        outage.failed(e)  # one line when Redis goes, one when it is back: not one per request
         msg = f"Redis is unavailable: {e}"
         return body(request, 503, msg, [msg], {"Retry-After": "1"})
 
