@@ -267,12 +267,6 @@ paths:
               schema:
                 $ref: '#/components/schemas/ProblemDetails'
           description: Request Entity Too Large
-        '415':
-          content:
-            application/problem+json:
-              schema:
-                $ref: '#/components/schemas/ProblemDetails'
-          description: Unsupported Media Type
         '422':
           content:
             application/problem+json:

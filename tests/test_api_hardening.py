@@ -135,18 +135,15 @@ def test_import_overrides_of_the_wrong_type_are_422(http, overrides, error):
 
 
 @pytest.mark.parametrize("content_type", ["text/plain", None, "application/x-www-form-urlencoded"])
-def test_a_scene_not_sent_as_json_is_415_naming_the_type(http, content_type):
-    """openapi.yaml documents the scene as application/json only; another type (or none) was parsed anyway."""
-    before = jobs_total(http)
+def test_a_scene_sent_without_the_json_type_is_read_as_json(http, content_type):
+    """The body is the scene whatever its Content-Type says (curl -d sends a form type, a bare requests.post none):
+    a client that forgot the header is served, not refused; what is not JSON is a 422 as before."""
     headers = {"content-type": content_type} if content_type else {}
-    r = http.post("/v1/jobs", content=json.dumps(tiny_scene()), headers=headers)
-    assert r.status_code == 415, r.text
-    said = f"Content-Type '{content_type}'" if content_type else "no Content-Type"
-    assert r.json()["errors"] == [f"content-type: {said} is not accepted (accepted: application/json)"]
-    assert jobs_total(http) == before
-    ok = http.post("/v1/jobs", content=json.dumps(tiny_scene()), headers={"content-type": "Application/JSON; charset=utf-8"})
+    ok = http.post("/v1/jobs", content=json.dumps(tiny_scene()), headers=headers)
     assert ok.status_code == 201, ok.text
     http.delete(f"/v1/jobs/{ok.json()['id']}")
+    bad = http.post("/v1/jobs", content="film=1", headers=headers)
+    assert bad.status_code == 422 and any("JSON" in e for e in bad.json()["errors"]), bad.text
 
 
 def test_an_integer_of_thousands_of_digits_on_the_refine_route_is_422(http):

@@ -8,9 +8,7 @@ stale fence, or a worker that is not the claimant, is a 409: the task was
 taken over, or was never this worker's); a task already done by this same
 claim answers "duplicate" (at-least-once delivery); an unknown task is a 404.
 Fences are 64 random bits written as 16 hex digits (`FENCE_PATTERN`): a
-string, since JSON and JavaScript numbers hold 53 bits. A body the API
-documents as JSON must say so (`require_json`): another Content-Type, or
-none, is a 415 naming the type given and the one accepted.
+string, since JSON and JavaScript numbers hold 53 bits.
 """
 
 from __future__ import annotations
@@ -34,20 +32,6 @@ async def read_body(request: Request, limit: int, what: str, why: str) -> bytes:
         if len(body) > limit:
             raise ApiError(413, f"{what} exceeds the limit of {limit} bytes{why}")
     return bytes(body)
-
-
-JSON_TYPES = ("application/json",)
-
-
-def require_json(request: Request, what: str) -> None:
-    """415 unless the request's Content-Type is JSON (``application/json``, any parameters such as
-    ``charset``): a scene sent as ``text/plain`` or with no type is refused by name, not parsed anyway."""
-    given = request.headers.get("content-type")
-    media = (given or "").split(";", 1)[0].strip().lower()
-    if media not in JSON_TYPES:
-        said = f"Content-Type {given!r}" if given else "no Content-Type"
-        accepted = ", ".join(JSON_TYPES)
-        raise ApiError(415, f"the {what} must be sent as {accepted}", [f"content-type: {said} is not accepted (accepted: {accepted})"])
 
 
 FENCE_PATTERN = "^[0-9a-f]{1,16}$"

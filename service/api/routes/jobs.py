@@ -33,7 +33,7 @@ from ..deps import (
     require_reader,
 )
 from ..tile_page_replies import TILES_PAGE_MAX, add_tile_page
-from ..uploads import read_body, require_json
+from ..uploads import read_body
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(require_client)])
 # What a worker reads to render (the scene) takes either token.
@@ -79,7 +79,7 @@ def _job_or_404(farm: Farm, job_id: str, tiles: bool = True, user: User | None =
     openapi_extra=_SCENE_BODY,
     responses={
         200: {"model": SubmitResult, "description": "the client token, or the render cache (`cached: true`), named a job submitted before"},
-        **error_responses(401, 409, 413, 415, 422, 429, 503),
+        **error_responses(401, 409, 413, 422, 429, 503),
     },
 )
 async def submit_job(
@@ -106,7 +106,6 @@ async def submit_job(
     user: User = Depends(current_user),
 ) -> SubmitResult:
     body = await read_body(request, farm.settings.max_scene_bytes, "scene", " (max_scene_bytes)")
-    require_json(request, "scene")  # after the body, as the checks below
     try:  # after the body: a reply before it is read would leave the client's upload cut off
         tags = parse_tags(require_tags, "require_tags")
     except ValueError as e:
