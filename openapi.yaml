@@ -4460,7 +4460,9 @@ components:
           title: Scale
         near:
           default: 0.001
-          description: near clip distance (world units) of the EXR's `worldToNDC` matrix only; rays are not clipped
+          description: 'near clip distance (world units): camera rays start on the plane this far along the viewing direction
+            (Mitsuba''s near_clip), so geometry nearer is not seen (bdpt: not clipped); also the EXR''s `worldToNDC` near
+            plane'
           exclusiveMinimum: 0.0
           title: Near
           type: number
