@@ -2,7 +2,8 @@
 
 * A textured ``alpha`` (roughconductor, roughdielectric, roughplastic) is Mitsuba's
   GGX α per point; clfarm's ``roughness_texture`` holds the perceptual r with α = r².
-  A ``checkerboard`` becomes a checkerboard of √α (exact: both are unfiltered); a
+  A ``checkerboard`` becomes a checkerboard of √α (exact: both are unfiltered; its
+  colours swapped: Mitsuba's one-channel lookup ``eval_1`` swaps them, `scalar_checks`); a
   ``bitmap`` is evaluated as Mitsuba does (8-bit and 16-bit images sRGB-decoded
   unless ``raw``, an RGB image's luminance) and written as a one-channel float EXR
   of √α beside the scene (`sqrt_alpha_exr`): exact at the texels, and with
@@ -10,7 +11,8 @@
   Mitsuba interpolates α (warning). α is clamped to clfarm's [1e-4, 1].
 * ``normalmap``: its ``normalmap`` texture → the nested material's ``normal_map``
   (2·texel − 1 in the frame (dp/du, N × dp/du, N) in both; see `normal_map`).
-* ``mask``: its ``opacity`` → ``opacity`` cut at 0.5 (Mitsuba blends stochastically:
+* ``mask``: its ``opacity`` → ``opacity`` cut at 0.5 (a checkerboard's colours swapped,
+  as an alpha's: `scalar_checks`; Mitsuba blends stochastically:
   exact where the opacity is 0 or 1; warning otherwise); a constant opacity
   decides once (opaque, or cut out everywhere).
 """
@@ -84,10 +86,8 @@ def roughness_texture(tex: Obj, ctx, texture) -> dict:
     """clfarm's ``roughness_texture`` of a Mitsuba alpha texture (``texture(obj, ctx)`` maps the plain ones)."""
     plain = texture(tex, ctx)
     if tex.type == "checkerboard":
-        plain.update(
-            color0=[_sqrt_alpha(c) for c in _grey(plain["color0"])],
-            color1=[_sqrt_alpha(c) for c in _grey(plain["color1"])],
-        )
+        c0, c1 = scalar_checks(plain)
+        plain.update(color0=[_sqrt_alpha(c) for c in c0], color1=[_sqrt_alpha(c) for c in c1])
         return plain
     uri = tex.get("filename", None, ("string",))
     ext = os.path.splitext(str(uri))[1].lower()
@@ -96,6 +96,18 @@ def roughness_texture(tex: Obj, ctx, texture) -> dict:
     if plain["filter"] != "nearest":
         ctx.warn(tex, "a bilinear alpha texture: clfarm interpolates √α between texels where Mitsuba interpolates α (equal at texels)")
     return dict(plain, file=name, colorspace="linear")
+
+
+def scalar_checks(out: dict) -> tuple[list[float], list[float]]:
+    """(color0, color1) of clfarm's checkerboard that holds what Mitsuba's ``eval_1`` (the one-channel lookup that
+    an ``alpha`` and a mask's ``opacity`` take) returns for the Mitsuba checkerboard ``out`` was imported from.
+
+    Mitsuba 3.9.1's checkerboard ``eval_1`` returns color1 where its ``eval`` (a reflectance's RGB lookup) returns
+    color0, and the other way round: probed at the four quarter points, (¼, ¼) gives color0 by ``eval`` and color1
+    by ``eval_1``. ``out`` is placed for ``eval`` (a reflectance's mapping), so the one-channel lookups swap
+    the colours, each the luminance (eval_1 of a colour). Scene 3054 of bench/scene_fuzz.py (a checkerboard alpha):
+    +0.8-2.1 % in the means before; a roughness checkerboard alone on the OBJ 1.71× Mitsuba's mean."""
+    return _grey(out["color1"]), _grey(out["color0"])
 
 
 def _grey(rgb: list[float]) -> list[float]:
@@ -161,7 +173,8 @@ def mask(obj: Obj, m: dict, ctx, texture, number) -> dict:
     if out["type"] == "image":
         out["colorspace"] = "linear"
     else:
-        out.update(color0=_grey(out["color0"]), color1=_grey(out["color1"]))
+        c0, c1 = scalar_checks(out)
+        out.update(color0=c0, color1=c1)
     target["opacity"], target["alpha_cutoff"] = out, 0.5
     ctx.warn(
         obj,
