@@ -310,7 +310,8 @@ def test_surface_maps_map_field_for_field(tmp_path):
     assert np.array_equal(_read_exr(r.files[derived].data, tmp_path)[..., 0], expect)
     checks = m["rp"]["roughness_texture"]
     assert checks["type"] == "checkerboard" and checks["checks"] == [2, 2]
-    assert checks["color0"] == pytest.approx([0.2] * 3) and checks["color1"] == pytest.approx([0.5] * 3)
+    # swapped: Mitsuba's one-channel eval_1 of a checkerboard returns color1 where eval returns color0
+    assert checks["color0"] == pytest.approx([0.5] * 3) and checks["color1"] == pytest.approx([0.2] * 3)
     assert m["nm"] == {
         "type": "two_sided",
         "bsdf": {
@@ -343,15 +344,17 @@ def _clfarm_checker(tex: dict, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.where((x == y)[:, None], np.asarray(tex["color0"]), np.asarray(tex["color1"]))
 
 
-def _mitsuba_checker(u, v, colors, scale, translate) -> np.ndarray:
+def _mitsuba_checker(u, v, colors, scale, translate, one_channel: bool = False) -> np.ndarray:
     """Mitsuba 3's checkerboard under to_uv = translate · scale, at (u, v): Mitsuba's own evaluation where it is
-    installed, else its formula (src/textures/checkerboard.cpp: color0 where frac(x) > 1/2 and frac(y) > 1/2 agree)."""
+    installed, else its formula (src/textures/checkerboard.cpp: color0 where frac(x) > 1/2 and frac(y) > 1/2 agree).
+    one_channel: its ``eval_1`` (what an alpha or a mask's opacity reads), which swaps the two colours, three times."""
     try:
         import mitsuba as mi
     except ImportError:
         x, y = scale[0] * u + translate[0], scale[1] * v + translate[1]
         same = (x - np.floor(x) > 0.5) == (y - np.floor(y) > 0.5)
-        return np.where(same[:, None], np.asarray(colors[0]), np.asarray(colors[1]))
+        first, second = (colors[1], colors[0]) if one_channel else (colors[0], colors[1])
+        return np.where(same[:, None], np.asarray(first), np.asarray(second))
     mi.set_variant("scalar_rgb")
     tex = mi.load_dict(
         {
@@ -366,8 +369,31 @@ def _mitsuba_checker(u, v, colors, scale, translate) -> np.ndarray:
     for a, b in zip(u, v, strict=True):
         si = mi.SurfaceInteraction3f()
         si.uv = mi.Point2f(a, b)
-        out.append(list(tex.eval(si)))
+        out.append([tex.eval_1(si)] * 3 if one_channel else list(tex.eval(si)))
     return np.asarray(out)
+
+
+@pytest.mark.parametrize("plugin", ["alpha", "opacity"])
+def test_a_checkerboard_read_as_one_number_lies_where_mitsubas_eval_1_does(tmp_path, plugin):
+    """A checkerboard alpha (roughconductor) or mask opacity: clfarm's checks at (u, v) hold what Mitsuba's eval_1
+    returns there (as √α for an alpha), which is the swap of its eval (fuzz scene 3054: an unswapped alpha
+    checkerboard was 1.71× Mitsuba's mean on its own)."""
+    colors = ([0.09] * 3, [0.64] * 3)
+    checker = (
+        '<texture type="checkerboard" name="{}"><rgb name="color0" value="0.09"/><rgb name="color1" value="0.64"/>'
+        '<transform name="to_uv"><scale x="3" y="2"/></transform></texture>'
+    )
+    if plugin == "alpha":
+        body = f'<bsdf type="roughconductor" id="m">{checker.format("alpha")}</bsdf>'
+    else:
+        body = f'<bsdf type="mask" id="m">{checker.format("opacity")}<bsdf type="diffuse"/></bsdf>'
+    m = _xml(body, tmp_path).scene["materials"]["m"]
+    tex = m["roughness_texture"] if plugin == "alpha" else m["opacity"]
+    rng = np.random.default_rng(7)
+    u, v = rng.uniform(0.0, 1.0, 64), rng.uniform(0.0, 1.0, 64)
+    ours = _clfarm_checker(tex, u, v)
+    theirs = _mitsuba_checker(u, v, colors, (3.0, 2.0), (0.0, 0.0), one_channel=True)
+    assert np.allclose(ours**2 if plugin == "alpha" else ours, theirs, atol=1e-6)
 
 
 def test_a_shared_checkerboard_is_turned_for_the_obj_only(tmp_path):
