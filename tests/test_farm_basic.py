@@ -78,7 +78,9 @@ def test_scene_is_built_once_per_job_per_worker(shared_farm):
 
 
 def test_higher_priority_jobs_render_first(shared_farm):
-    low = shared_farm.client.submit(tiny_scene(width=64, height=64, spp=64, seed=4), priority=10)["id"]
+    # the low job long enough (~1 s of tiles) that a worker's priority checks (every 0.1 s while it holds
+    # tiles claimed together) come while it holds some: at 64 spp a fast farm finished it in one claimed batch
+    low = shared_farm.client.submit(tiny_scene(width=64, height=64, spp=512, seed=4), priority=10)["id"]
     high = shared_farm.client.submit(tiny_scene(spp=64, seed=5), priority=90)["id"]
     a, b = shared_farm.wait_job(low), shared_farm.wait_job(high)
     assert a["state"] == b["state"] == "done"

@@ -29,7 +29,7 @@ from farm_fixtures import (  # noqa: F401
     tiny_scene,
 )
 
-from service.client import FarmClient
+from service.client import FarmClient, FarmError
 
 FAULTY_ENV = {"PYTHONPATH": f"{TESTS}{os.pathsep}{REPO}"}
 
@@ -139,8 +139,18 @@ def test_kill_9_of_the_private_redis_is_restarted_by_the_supervisor_and_the_job_
     wait_rendering(farm, jid)
     time.sleep(1.2)  # past the AOF's everysec fsync: the job's records are on disk, as a real farm's would be
     os.kill(farm.redis.proc.pid, signal.SIGKILL)
-    job = farm.wait_job(jid, timeout=90)
+    # until the supervisor has Redis back the API answers 503 (what this test is about: it comes back)
+    deadline = time.monotonic() + 60
+    while not restarts and time.monotonic() < deadline:
+        time.sleep(0.05)
     assert restarts == [-signal.SIGKILL]
+    while True:
+        try:
+            job = farm.wait_job(jid, timeout=90)
+            break
+        except FarmError as e:  # the API's first requests after the restart may still find it loading its AOF
+            assert e.status == 503 and time.monotonic() < deadline + 30, e
+            time.sleep(0.1)
     assert job["state"] == "done", job
     assert all(t["state"] == "done" for t in job["tiles"])
     farm.client.fetch_image(jid, tmp_path / "out.exr")

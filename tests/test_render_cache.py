@@ -164,7 +164,9 @@ def test_a_refined_job_answers_its_new_spp_not_its_old_one(farm, alice, tmp_path
     scene = tiny_scene(spp=2, name="refined")
     first = rendered(farm, alice, scene)
     r = alice.post(f"/v1/jobs/{first}/refine", json={"add_spp": 2})
-    assert r.status_code == 202 and r.json()["state"] == "running", r.text
+    # (re-opened: running, or already past its few new tiles on a fast farm)
+    assert r.status_code == 202 and r.json()["spp"] == 4 and r.json()["refines"] == 1, r.text
+    assert r.json()["state"] in ("running", "assembling", "done"), r.text
     during = submit(alice, scene).json()["id"]
     assert during != first  # while it refines: no answer, a job of its own
     assert wait_done(alice, first) == "done" and wait_done(alice, during) == "done"
