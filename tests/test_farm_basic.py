@@ -85,8 +85,10 @@ def test_higher_priority_jobs_render_first(shared_farm):
     a, b = shared_farm.wait_job(low), shared_farm.wait_job(high)
     assert a["state"] == b["state"] == "done"
     assert b["done_at"] < a["done_at"], "the high-priority job jumped the queue"
+    # most of the low job was still to render when the high one began: it did not wait for it (started_at is a
+    # claim's time: one worker may claim all 16 low tiles together while the other takes the high job at once)
     first_high = min(t["started_at"] for t in b["tiles"])
-    assert sum(t["started_at"] > first_high for t in a["tiles"]) >= 8, "low-priority tiles waited for the high job"
+    assert sum(t["finished_at"] > first_high for t in a["tiles"]) >= 8, "the high job began after most of the low job"
 
 
 def test_an_adaptive_job_through_the_farm_equals_the_in_process_render(shared_farm, tmp_path):
