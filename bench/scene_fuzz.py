@@ -44,6 +44,7 @@ class Draft:
     files: dict[str, bytes | np.ndarray] = field(default_factory=dict)
     wide: bool = False  # the second round's plugins and parameters too (seeds from 2000: `generate`)
     wider: bool = False  # and the third's (seeds from 3000): camera roll, shared materials by id, tent filters, emitters by to_world
+    widest: bool = False  # and the fourth's (seeds from 4000): textured cubes and spheres, OBJ variants, two-BSDF twosided, 2-4 emitters
     notes: list[str] = field(default_factory=list)
 
     def u(self, lo: float, hi: float) -> float:
@@ -67,26 +68,44 @@ def _colour(d: Draft, lo: float = 0.1, hi: float = 0.9) -> str:
 # ---------------------------------------------------------------- side files
 
 
-def uv_sphere_obj(n_u: int = 16, n_v: int = 8) -> str:
-    """A unit UV sphere with smooth vertex normals and uvs (OBJ text)."""
-    lines = []
+def uv_sphere_obj(n_u: int = 16, n_v: int = 8, style: str = "plain") -> str:
+    """A unit UV sphere with uvs (OBJ text), written in one of four styles.
+
+    ``plain``: smooth vertex normals, every corner's v/vt/vn indices equal. ``nonormals``: no ``vn`` (Mitsuba
+    smooths it unless face_normals, clfarm shades it flat). ``crossed``: the same sphere with its ``vt`` and
+    ``vn`` lists written in other orders, so each corner's three indices differ. ``reversed``: every face's
+    winding turned (the vertex normals still point out)."""
+    pos, uvs = [], []
     for j in range(n_v + 1):
         theta = math.pi * j / n_v
         for i in range(n_u + 1):
             phi = 2 * math.pi * i / n_u
-            p = (math.sin(theta) * math.cos(phi), math.cos(theta), math.sin(theta) * math.sin(phi))
-            lines.append("v {:.6f} {:.6f} {:.6f}".format(*p))
-            lines.append("vn {:.6f} {:.6f} {:.6f}".format(*p))
-            lines.append(f"vt {i / n_u:.6f} {1 - j / n_v:.6f}")
+            pos.append((math.sin(theta) * math.cos(phi), math.cos(theta), math.sin(theta) * math.sin(phi)))
+            uvs.append((i / n_u, 1 - j / n_v))
+    n = len(pos)
+    vt_of = list(range(n)) if style != "crossed" else [n - 1 - k for k in range(n)]  # vertex k's uv at line vt_of[k]
+    vn_of = list(range(n)) if style != "crossed" else [(k * 7 + 3) % n for k in range(n)]  # 7 is prime to n (153)
+    lines = ["v {:.6f} {:.6f} {:.6f}".format(*p) for p in pos]
+    vt_lines, vn_lines = [""] * n, [""] * n
+    for k in range(n):
+        vt_lines[vt_of[k]] = f"vt {uvs[k][0]:.6f} {uvs[k][1]:.6f}"
+        vn_lines[vn_of[k]] = "vn {:.6f} {:.6f} {:.6f}".format(*pos[k])
+    lines += vt_lines + (vn_lines if style != "nonormals" else [])
+
+    def corner(k: int) -> str:
+        if style == "nonormals":
+            return f"{k + 1}/{vt_of[k] + 1}"
+        return f"{k + 1}/{vt_of[k] + 1}/{vn_of[k] + 1}"
+
     faces = []
     for j in range(n_v):
         for i in range(n_u):
-            a = j * (n_u + 1) + i + 1
+            a = j * (n_u + 1) + i
             b, c, e = a + 1, a + n_u + 1, a + n_u + 2
-            if j > 0:
-                faces.append(f"f {a}/{a}/{a} {b}/{b}/{b} {c}/{c}/{c}")
-            if j < n_v - 1:
-                faces.append(f"f {b}/{b}/{b} {e}/{e}/{e} {c}/{c}/{c}")
+            tris = ([(a, b, c)] if j > 0 else []) + ([(b, e, c)] if j < n_v - 1 else [])
+            for t in tris:
+                t = t[::-1] if style == "reversed" else t
+                faces.append("f " + " ".join(corner(k) for k in t))
     return "\n".join(lines + faces) + "\n"
 
 
@@ -220,7 +239,10 @@ def bsdf(d: Draft, shape: str) -> str:
         kinds.append("thindielectric")
     kind = d.pick(kinds)
     if kind == "diffuse":
-        refl = texture(d, "reflectance") if shape in UV_SHAPES and d.chance(0.4) else f'<rgb name="reflectance" value="{_colour(d)}"/>'
+        textured = shape in UV_SHAPES or (d.widest and shape in ("cube", "sphere"))
+        refl = texture(d, "reflectance") if textured and d.chance(0.4) else f'<rgb name="reflectance" value="{_colour(d)}"/>'
+        if "texture" in refl and shape in ("cube", "sphere"):
+            d.notes.append(f"{shape}:uvs-differ")
         body = f'<bsdf type="diffuse">{refl}</bsdf>'
     elif kind == "conductor":
         body = f'<bsdf type="conductor">{metal(d)}{tint(d, "specular_reflectance")}</bsdf>'
@@ -239,7 +261,10 @@ def bsdf(d: Draft, shape: str) -> str:
             f'<bsdf type="{kind}"><rgb name="diffuse_reflectance" value="{_colour(d)}"/>'
             f'<boolean name="nonlinear" value="{nl}"/>{ior(d)}{extra}{tint(d, "specular_reflectance")}</bsdf>'
         )
-    if kind in ("diffuse", "conductor", "roughconductor", "plastic", "roughplastic") and d.chance(0.3):
+    if kind == "diffuse" and d.widest and d.chance(0.3):  # Mitsuba's twosided with a BSDF for each side
+        body = f'<bsdf type="twosided">{body}<bsdf type="diffuse"><rgb name="reflectance" value="{_colour(d)}"/></bsdf></bsdf>'
+        d.notes.append("two-bsdfs")
+    elif kind in ("diffuse", "conductor", "roughconductor", "plastic", "roughplastic") and d.chance(0.3):
         body = f'<bsdf type="twosided">{body}</bsdf>'
     d.notes.append(f"{shape}:{kind}{'(2s)' if 'twosided' in body else ''}")
     return body
@@ -249,7 +274,15 @@ def shape(d: Draft, centre: tuple[float, float, float], size: float) -> str:
     kind = d.pick(("sphere", "cube", "rectangle", "disk", "obj", "ply"))
     head = {"obj": '<string name="filename" value="ball.obj"/>', "ply": '<string name="filename" value="prism.ply"/>'}
     if kind == "obj":
-        d.files["ball.obj"] = uv_sphere_obj().encode()
+        style = d.pick(("plain", "nonormals", "nonormals", "crossed", "reversed")) if d.widest else "plain"
+        name = "ball.obj" if style == "plain" else f"ball_{style}.obj"
+        d.files[name] = uv_sphere_obj(style=style).encode()
+        head["obj"] = f'<string name="filename" value="{name}"/>'
+        if style == "nonormals" and d.chance(0.6):
+            head["obj"] += '<boolean name="face_normals" value="true"/>'
+            style += "+face_normals"
+        if style != "plain":
+            d.notes.append(f"obj:{style}")
     if kind == "ply":
         d.files["prism.ply"] = prism_ply().encode()
     flippable = ("rectangle", "disk") if not d.wide else ("rectangle", "disk", "cube", "obj", "ply", "sphere")
@@ -347,7 +380,7 @@ def sensor(d: Draft, spp: int, width: int, height: int) -> str:
 
 def generate(seed: int, spp: int) -> Draft:
     """Scene ``seed``: the XML (``draft.parts`` joined by `xml_text`) and the files it names."""
-    d = Draft(np.random.default_rng(seed), wide=seed >= 2000, wider=seed >= 3000)
+    d = Draft(np.random.default_rng(seed), wide=seed >= 2000, wider=seed >= 3000, widest=seed >= 4000)
     width, height = d.pick(((64, 64), (96, 64)))
     depth = d.pick((2, 3, 4, 6, 8, 8, 12) if not d.wide else (1, 2, 3, 5, 8, 12, -1))
     rr = d.pick((1, 3, 5, 5, 100))
@@ -377,7 +410,13 @@ def generate(seed: int, spp: int) -> Draft:
     emitters = ("area", "area", "point", "spot", "directional", "constant", "envmap")
     first = d.pick(emitters)
     d.parts.append(emitter(d, first))
-    if d.chance(0.5):
+    if d.widest:  # two to four emitters of different kinds (at most one of constant and envmap)
+        rest = [e for e in dict.fromkeys(emitters) if e != first and not (e in ("constant", "envmap") and first in ("constant", "envmap"))]
+        d.rng.shuffle(rest)
+        picked = [e for e in rest if e not in ("constant", "envmap")][: int(d.rng.integers(1, 4))]
+        for kind in picked:
+            d.parts.append(emitter(d, kind))
+    elif d.chance(0.5):
         second = d.pick([e for e in emitters if e != first and not (e in ("constant", "envmap") and first in ("constant", "envmap"))])
         d.parts.append(emitter(d, second))
     return d
