@@ -129,6 +129,19 @@ def test_an_emitting_mesh_warns_that_mitsuba_emits_by_its_smooth_normals(tmp_pat
     assert not any("interpolated vertex normal" in w for w in r.warnings)
 
 
+def test_a_mesh_wound_against_its_normals_warns_that_mitsuba_takes_the_normals_side(tmp_path):
+    """bench/scene_fuzz.py scene 4012: a UV sphere with every face's winding turned renders the same in Mitsuba (its
+    side follows the vertex normals) and inside out in clfarm (the side follows the winding): the importer counts the
+    triangles wound against their normals and warns; consistent and normal-less meshes stay quiet."""
+    tris = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nvn 0 0 1\n"
+    (tmp_path / "with.obj").write_text(tris + "f 1//1 2//1 3//1\nf 2//1 4//1 3//1\n")
+    (tmp_path / "against.obj").write_text(tris + "f 1//1 3//1 2//1\nf 2//1 4//1 3//1\n")  # the first one turned
+    (tmp_path / "bare.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 3 2\n")
+    warned = lambda name: [w for w in _xml(f'<shape type="obj"><string name="filename" value="{name}"/></shape>', tmp_path).warnings if "wound against" in w]  # noqa: E731
+    assert len(warned("against.obj")) == 1 and "1 of 2 triangles" in warned("against.obj")[0]
+    assert warned("with.obj") == [] and warned("bare.obj") == []
+
+
 def test_near_clip_carries_over_and_a_far_clip_warns(tmp_path):
     """near_clip is exact (the camera's rays start on the near plane: tests/test_camera_near_clip.py); clfarm does not
     cut rays at the far plane, so a far_clip that the scene reaches past says so (one beyond it is exact)."""

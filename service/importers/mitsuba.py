@@ -47,6 +47,7 @@ from .errors import ImportRefused
 from .mitsuba_objects import Obj, build
 from .mitsuba_plugins import VERTEX_COLOR, Context, bsdf, integrator, rfilter, rgb
 from .mitsuba_xml import read_scene
+from .mitsuba_winding import wound_against_normals
 from .result import Bounds, FileEntry, ImportResult, Options, apply_options, ensure_light, framing_camera
 from .sources import Source, confine
 
@@ -150,6 +151,14 @@ class _MitsubaImport:
                 self.ctx.warn(obj, "face_normals dropped (the file's vertex normals, if any, are used)")
             elif not _has_normals(self.source.read(uri, obj.label()), t):
                 self.ctx.warn(obj, f"'{uri}' has no normals: Mitsuba smooths them, clfarm shades the triangles flat")
+            else:
+                against, count = wound_against_normals(self.source.read(uri, obj.label()), t)
+                if against:
+                    self.ctx.warn(
+                        obj,
+                        f"'{uri}': {against} of {count} triangles are wound against their vertex normals: Mitsuba "
+                        "takes the normals' side as the outside, clfarm the winding's (those triangles render inside out)",
+                    )
         elif t == "rectangle":
             out = {"type": "rectangle", "transform": [{"matrix": _rows(m)}]}
             self.bounds.add(_apply(m, [[-1, -1, 0], [1, 1, 0], [-1, 1, 0], [1, -1, 0]]))
