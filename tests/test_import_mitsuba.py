@@ -9,9 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from farm_fixtures import api_farm
+from gltf_builder import png_bytes
 from test_cli import clfarm
 
 from service.importers import FolderSource, Options, import_bytes, import_path
+from service.importers.mitsuba_uv import ply_bytes
+from service.scene.meshfile import load_mesh
 from service.scene import Limits, validate_scene
 from service.scene.camera import Camera
 
@@ -129,17 +132,39 @@ def test_an_emitting_mesh_warns_that_mitsuba_emits_by_its_smooth_normals(tmp_pat
     assert not any("interpolated vertex normal" in w for w in r.warnings)
 
 
-def test_a_mesh_wound_against_its_normals_warns_that_mitsuba_takes_the_normals_side(tmp_path):
+def test_a_mesh_wound_against_its_normals_is_rewound_by_them_as_mitsuba_reads_it(tmp_path):
     """bench/scene_fuzz.py scene 4012: a UV sphere with every face's winding turned renders the same in Mitsuba (its
-    side follows the vertex normals) and inside out in clfarm (the side follows the winding): the importer counts the
-    triangles wound against their normals and warns; consistent and normal-less meshes stay quiet."""
-    tris = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nvn 0 0 1\n"
-    (tmp_path / "with.obj").write_text(tris + "f 1//1 2//1 3//1\nf 2//1 4//1 3//1\n")
-    (tmp_path / "against.obj").write_text(tris + "f 1//1 3//1 2//1\nf 2//1 4//1 3//1\n")  # the first one turned
+    side follows the vertex normals) and rendered inside out in clfarm (its side follows the winding). The importer
+    renders a copy wound by the normals: every triangle's geometric normal on its normals' side, the surface and the
+    uvs unchanged; consistent and normal-less meshes are used as they are. A PLY with a bitmap gets both rewrites."""
+    tris = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nvt 1 1\nvn 0 0 1\n"
+    (tmp_path / "with.obj").write_text(tris + "f 1/1/1 2/2/1 3/3/1\nf 2/2/1 4/4/1 3/3/1\n")
+    (tmp_path / "against.obj").write_text(tris + "f 1/1/1 3/3/1 2/2/1\nf 2/2/1 4/4/1 3/3/1\n")  # the first one turned
     (tmp_path / "bare.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 3 2\n")
-    warned = lambda name: [w for w in _xml(f'<shape type="obj"><string name="filename" value="{name}"/></shape>', tmp_path).warnings if "wound against" in w]  # noqa: E731
-    assert len(warned("against.obj")) == 1 and "1 of 2 triangles" in warned("against.obj")[0]
-    assert warned("with.obj") == [] and warned("bare.obj") == []
+
+    def mesh_of(name: str, bsdf: str = ""):
+        r = _xml(f'<shape type="{name[-3:]}"><string name="filename" value="{name}"/>{bsdf}</shape>', tmp_path)
+        file = r.scene["shapes"][0]["file"]
+        entry = r.files[file]
+        data = entry.data if entry.data is not None else (tmp_path / name).read_bytes()
+        return file, load_mesh(data, file[-3:])
+
+    for name in ("with.obj", "bare.obj"):
+        assert mesh_of(name)[0] == name
+    file, mesh = mesh_of("against.obj")
+    assert file.endswith("-rewound.ply")
+    p = mesh.vertices[mesh.faces]
+    assert (np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])[:, 2] > 0).all()  # both now face +z, the normals' side
+    original = load_mesh((tmp_path / "against.obj").read_bytes(), "obj")
+    assert np.array_equal(np.sort(mesh.faces, axis=1), np.sort(original.faces, axis=1))  # the same triangles
+    assert np.array_equal(mesh.uvs, original.uvs) and np.array_equal(mesh.vertices, original.vertices)
+    ply = tmp_path / "against.ply"
+    ply.write_bytes(ply_bytes(original))
+    bitmap = '<bsdf type="diffuse"><texture type="bitmap" name="reflectance"><string name="filename" value="t.png"/></texture></bsdf>'
+    (tmp_path / "t.png").write_bytes(png_bytes(2, 2, (128, 128, 128)))
+    file, turned = mesh_of("against.ply", bitmap)
+    assert file.endswith("-rewound-v-turned.ply")
+    assert np.array_equal(turned.faces, mesh.faces) and np.array_equal(turned.uvs[:, 1], 1.0 - original.uvs[:, 1])
 
 
 def test_near_clip_carries_over_and_a_far_clip_warns(tmp_path):

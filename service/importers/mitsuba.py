@@ -47,7 +47,7 @@ from .errors import ImportRefused
 from .mitsuba_objects import Obj, build
 from .mitsuba_plugins import VERTEX_COLOR, Context, bsdf, integrator, rfilter, rgb
 from .mitsuba_xml import read_scene
-from .mitsuba_winding import wound_against_normals
+from .mitsuba_winding import rewound, wound_against_normals
 from .result import Bounds, FileEntry, ImportResult, Options, apply_options, ensure_light, framing_camera
 from .sources import Source, confine
 
@@ -152,13 +152,9 @@ class _MitsubaImport:
             elif not _has_normals(self.source.read(uri, obj.label()), t):
                 self.ctx.warn(obj, f"'{uri}' has no normals: Mitsuba smooths them, clfarm shades the triangles flat")
             else:
-                against, count = wound_against_normals(self.source.read(uri, obj.label()), t)
-                if against:
-                    self.ctx.warn(
-                        obj,
-                        f"'{uri}': {against} of {count} triangles are wound against their vertex normals: Mitsuba "
-                        "takes the normals' side as the outside, clfarm the winding's (those triangles render inside out)",
-                    )
+                against, _ = wound_against_normals(self.source.read(uri, obj.label()), t)
+                if against:  # Mitsuba's outside follows the normals, clfarm's the winding: a copy wound by the normals
+                    out["file"] = self.derive_file(uri, obj.label(), "rewound.ply", lambda data, fmt=t: rewound(data, fmt))
         elif t == "rectangle":
             out = {"type": "rectangle", "transform": [{"matrix": _rows(m)}]}
             self.bounds.add(_apply(m, [[-1, -1, 0], [1, 1, 0], [-1, 1, 0], [1, -1, 0]]))
@@ -231,7 +227,10 @@ class _MitsubaImport:
                 # Mitsuba reads a PLY's (u, v) as clfarm does; the bitmap's rows are placed for a turned v: the
                 # same mesh with v turned (written beside the scene) carries it
                 uri = obj.get("filename", None, ("string",))
-                out["file"] = self.derive_file(uri, obj.label(), "v-turned.ply", mitsuba_uv.turned_ply)
+                if out["file"].endswith("-rewound.ply"):  # both: wound by the normals and v turned
+                    out["file"] = self.derive_file(uri, obj.label(), "rewound-v-turned.ply", lambda data: rewound(data, "ply", turn_v=True))
+                else:
+                    out["file"] = self.derive_file(uri, obj.label(), "v-turned.ply", mitsuba_uv.turned_ply)
         if mitsuba_uv.turns_v(t, bitmap):
             # clfarm's v here is 1 - Mitsuba's: the checkerboards read the turned copy of the material
             out["material"] = mitsuba_uv.material_for_turned_shape(out["material"], materials, self.turned_materials)

@@ -26,7 +26,7 @@ import copy
 
 import numpy as np
 
-from ..scene.meshfile import MeshFileError, load_mesh
+from ..scene.meshfile import MeshData, MeshFileError, load_mesh
 from ..scene.plycolors import ply_vertex_colors
 
 TURNED_SUFFIX = "-v-turned"
@@ -128,14 +128,24 @@ def turned_ply(data: bytes) -> bytes:
         raise ValueError(str(e)) from None
     if mesh.uvs is None:
         raise ValueError("the ply has no texture coordinates for a bitmap")
+    mesh.uvs = np.stack([mesh.uvs[:, 0], 1.0 - mesh.uvs[:, 1]], axis=1)
+    return ply_bytes(mesh, data)
+
+
+def ply_bytes(mesh: MeshData, source: bytes | None = None) -> bytes:
+    """``mesh`` as a binary PLY (doubles: positions, normals and uvs exactly as given), with the vertex colours
+    of ``source`` (the PLY it was read from) where it has one per vertex."""
     columns = [("x", mesh.vertices[:, 0]), ("y", mesh.vertices[:, 1]), ("z", mesh.vertices[:, 2])]
     if mesh.normals is not None:
         columns += [("nx", mesh.normals[:, 0]), ("ny", mesh.normals[:, 1]), ("nz", mesh.normals[:, 2])]
-    columns += [("u", mesh.uvs[:, 0]), ("v", 1.0 - mesh.uvs[:, 1])]
-    try:
-        rgb = ply_vertex_colors(data, len(mesh.vertices))
-    except MeshFileError:
-        rgb = None  # no colours (or not one per vertex: nothing a bitmap needs)
+    if mesh.uvs is not None:
+        columns += [("u", mesh.uvs[:, 0]), ("v", mesh.uvs[:, 1])]
+    rgb = None
+    if source is not None:
+        try:
+            rgb = ply_vertex_colors(source, len(mesh.vertices))
+        except MeshFileError:
+            rgb = None  # no colours (or not one per vertex)
     fields = [(name, "<f8") for name, _ in columns] + ([(c, "<f4") for c in ("red", "green", "blue")] if rgb is not None else [])
     vertex = np.empty(len(mesh.vertices), np.dtype(fields))
     for name, values in columns:
