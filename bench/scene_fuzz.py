@@ -15,7 +15,11 @@ Mitsuba and clfarm share), conductor and roughconductor (presets, eta/k, Beckman
 roughdielectric, thindielectric, plastic, roughplastic, some inside ``twosided``; one or two emitters among area
 (an overhead rectangle), point, spot, directional, constant and envmap (an EXR written here); a perspective
 (random fov axis, near clip) or thinlens camera that looks at the objects; hdrfilm 64×64 or 96×64 with a box or
-gaussian filter; the path integrator with random max_depth and rr_depth. ``--only 3,7`` reruns scenes by index.
+gaussian filter; the path integrator with random max_depth and rr_depth. Seeds from 2000, 3000 and 4000 add
+each round's plugins (docs/fuzz-references.md has the table); the fourth (4000+) goes past what is exact on
+purpose: bitmaps and checkerboards on cubes and spheres, OBJs without normals (with and without face_normals),
+with per-corner vt/vn indices unlike v and with every face's winding turned, Mitsuba's twosided with two BSDFs,
+and two to four emitters of different kinds. ``--only 3,7`` reruns scenes by index.
 """
 
 from __future__ import annotations
