@@ -14,9 +14,9 @@ from test_cli import clfarm
 
 from service.importers import FolderSource, Options, import_bytes, import_path
 from service.importers.mitsuba_uv import ply_bytes
-from service.scene.meshfile import load_mesh
 from service.scene import Limits, validate_scene
 from service.scene.camera import Camera
+from service.scene.meshfile import load_mesh
 
 DATA = Path(__file__).parent / "data" / "import"
 
@@ -165,6 +165,17 @@ def test_a_mesh_wound_against_its_normals_is_rewound_by_them_as_mitsuba_reads_it
     file, turned = mesh_of("against.ply", bitmap)
     assert file.endswith("-rewound-v-turned.ply")
     assert np.array_equal(turned.faces, mesh.faces) and np.array_equal(turned.uvs[:, 1], 1.0 - original.uvs[:, 1])
+
+
+def test_face_normals_warns_only_where_the_file_has_normals(tmp_path):
+    """face_normals on an OBJ without normals is what clfarm renders (flat: bench/scene_fuzz.py 4015 and 4020 agree with
+    Mitsuba), so it is quiet; on one with normals clfarm keeps them, which says so."""
+    (tmp_path / "bare.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    (tmp_path / "smooth.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1//1 2//1 3//1\n")
+    face = '<boolean name="face_normals" value="true"/>'
+    warned = lambda name: [w for w in _xml(f'<shape type="obj"><string name="filename" value="{name}"/>{face}</shape>', tmp_path).warnings if "normals" in w]  # noqa: E731
+    assert warned("bare.obj") == []
+    assert len(warned("smooth.obj")) == 1 and "face_normals dropped" in warned("smooth.obj")[0]
 
 
 def test_near_clip_carries_over_and_a_far_clip_warns(tmp_path):

@@ -46,8 +46,8 @@ from . import mitsuba_uv
 from .errors import ImportRefused
 from .mitsuba_objects import Obj, build
 from .mitsuba_plugins import VERTEX_COLOR, Context, bsdf, integrator, rfilter, rgb
-from .mitsuba_xml import read_scene
 from .mitsuba_winding import rewound, wound_against_normals
+from .mitsuba_xml import read_scene
 from .result import Bounds, FileEntry, ImportResult, Options, apply_options, ensure_light, framing_camera
 from .sources import Source, confine
 
@@ -148,7 +148,8 @@ class _MitsubaImport:
             out = {"type": "mesh", "file": name, "transform": [{"matrix": _rows(m)}]}
             self.pending_meshes.append((uri, t, m))
             if obj.get("face_normals", False, ("boolean",)):
-                self.ctx.warn(obj, "face_normals dropped (the file's vertex normals, if any, are used)")
+                if _has_normals(self.source.read(uri, obj.label()), t):  # without them clfarm shades flat: exact
+                    self.ctx.warn(obj, "face_normals dropped (the file's vertex normals are used)")
             elif not _has_normals(self.source.read(uri, obj.label()), t):
                 self.ctx.warn(obj, f"'{uri}' has no normals: Mitsuba smooths them, clfarm shades the triangles flat")
             else:
