@@ -136,11 +136,10 @@ def test_a_mesh_wound_against_its_normals_is_rewound_by_them_as_mitsuba_reads_it
     """bench/scene_fuzz.py scene 4012: a UV sphere with every face's winding turned renders the same in Mitsuba (its
     side follows the vertex normals) and rendered inside out in clfarm (its side follows the winding). The importer
     renders a copy wound by the normals: every triangle's geometric normal on its normals' side, the surface and the
-    uvs unchanged; consistent and normal-less meshes are used as they are. A PLY with a bitmap gets both rewrites."""
+    uvs unchanged; a consistent mesh is used as it is. A PLY with a bitmap gets both rewrites."""
     tris = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nvt 1 1\nvn 0 0 1\n"
     (tmp_path / "with.obj").write_text(tris + "f 1/1/1 2/2/1 3/3/1\nf 2/2/1 4/4/1 3/3/1\n")
     (tmp_path / "against.obj").write_text(tris + "f 1/1/1 3/3/1 2/2/1\nf 2/2/1 4/4/1 3/3/1\n")  # the first one turned
-    (tmp_path / "bare.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 3 2\n")
 
     def mesh_of(name: str, bsdf: str = ""):
         r = _xml(f'<shape type="{name[-3:]}"><string name="filename" value="{name}"/>{bsdf}</shape>', tmp_path)
@@ -149,8 +148,7 @@ def test_a_mesh_wound_against_its_normals_is_rewound_by_them_as_mitsuba_reads_it
         data = entry.data if entry.data is not None else (tmp_path / name).read_bytes()
         return file, load_mesh(data, file[-3:])
 
-    for name in ("with.obj", "bare.obj"):
-        assert mesh_of(name)[0] == name
+    assert mesh_of("with.obj")[0] == "with.obj"
     file, mesh = mesh_of("against.obj")
     assert file.endswith("-rewound.ply")
     p = mesh.vertices[mesh.faces]
@@ -163,8 +161,40 @@ def test_a_mesh_wound_against_its_normals_is_rewound_by_them_as_mitsuba_reads_it
     bitmap = '<bsdf type="diffuse"><texture type="bitmap" name="reflectance"><string name="filename" value="t.png"/></texture></bsdf>'
     (tmp_path / "t.png").write_bytes(png_bytes(2, 2, (128, 128, 128)))
     file, turned = mesh_of("against.ply", bitmap)
-    assert file.endswith("-rewound-v-turned.ply")
+    assert file.endswith("-rewritten-v-turned.ply")
     assert np.array_equal(turned.faces, mesh.faces) and np.array_equal(turned.uvs[:, 1], 1.0 - original.uvs[:, 1])
+
+
+def test_a_mesh_without_normals_gets_mitsubas_smoothed_normals(tmp_path):
+    """Mitsuba smooths a mesh file without normals (bench/scene_fuzz.py 4006, 4014: clfarm shaded it flat, means up to
+    20 % off): the importer renders a copy carrying Mitsuba's normals, the angle-weighted sum of the unit face normals
+    at each vertex (against Mitsuba's own ``vertex_normals`` where it is installed, else that formula in a loop)."""
+    obj = "v 0 0 1\nv 1 0 0\nv 0 1 0\nv -1 -0.5 0\nv 0.3 -1 0.2\nf 1 2 3\nf 1 3 4\nf 1 4 5\nf 1 5 2\n"  # a skew pyramid
+    (tmp_path / "bare.obj").write_text(obj)
+    r = _xml('<shape type="obj"><string name="filename" value="bare.obj"/></shape>', tmp_path)
+    file = r.scene["shapes"][0]["file"]
+    assert file.endswith("-smoothed.ply") and not any("no normals" in w for w in r.warnings)
+    mesh = load_mesh(r.files[file].data, "ply")
+    original = load_mesh(obj.encode(), "obj")
+    assert np.array_equal(mesh.vertices, original.vertices) and np.array_equal(mesh.faces, original.faces)
+    try:
+        import mitsuba as mi
+
+        mi.set_variant("scalar_rgb")
+        params = mi.traverse(mi.load_dict({"type": "obj", "filename": str(tmp_path / "bare.obj")}))
+        assert np.allclose(np.array(params["vertex_positions"]).reshape(-1, 3), original.vertices)  # the same order
+        expected = np.array(params["vertex_normals"]).reshape(-1, 3)
+    except ImportError:
+        expected = np.zeros((len(original.vertices), 3))
+        for face in original.faces:
+            q = original.vertices[face]
+            n = np.cross(q[1] - q[0], q[2] - q[0])
+            for i in range(3):
+                a, b = q[(i + 1) % 3] - q[i], q[(i + 2) % 3] - q[i]
+                expected[face[i]] += n / np.linalg.norm(n) * math.acos(a @ b / np.linalg.norm(a) / np.linalg.norm(b))
+        expected /= np.linalg.norm(expected, axis=1, keepdims=True)
+    np.testing.assert_allclose(mesh.normals, expected, atol=1e-6)
+    assert abs(mesh.normals[0] @ [0.0, 0.0, 1.0]) < 0.999  # the apex's normal is no face's: the weighting matters
 
 
 def test_face_normals_warns_only_where_the_file_has_normals(tmp_path):
@@ -193,7 +223,7 @@ def test_near_clip_carries_over_and_a_far_clip_warns(tmp_path):
 
 def test_obj_shape_file_is_copied_and_ids_choose_the_camera(tmp_path):
     (tmp_path / "meshes").mkdir()
-    (tmp_path / "meshes" / "tri.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    (tmp_path / "meshes" / "tri.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1//1 2//1 3//1\n")
     body = """<sensor type="perspective" id="a"><transform name="to_world">
 <lookat origin="0,0,5" target="0,0,0" up="0,1,0"/></transform></sensor>
 <sensor type="thinlens" id="b"><float name="focus_distance" value="9"/><float name="aperture_radius" value="0.1"/>
@@ -203,7 +233,6 @@ def test_obj_shape_file_is_copied_and_ids_choose_the_camera(tmp_path):
     assert r.scene["camera"]["eye"] == [0.0, 0.0, 9.0] and r.scene["camera"]["type"] == "thin_lens"
     shape = r.scene["shapes"][0]
     assert shape["file"] == "meshes/tri.obj" and shape["flip_normals"] is True
-    assert any("has no normals" in w for w in r.warnings)  # Mitsuba would smooth them
     out = tmp_path / "out"
     res = clfarm("import", tmp_path / "s.xml", "-o", out / "scene.json", "--camera", "a", "--spp", "3")
     assert res.returncode == 0, res.stderr
@@ -227,7 +256,7 @@ def test_cli_render_in_process_takes_xml(tmp_path):
 
 def test_rest_import_converts_validates_and_stores_the_scene(api_farm, tmp_path):
     c = api_farm.client
-    obj = c.upload_asset(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    obj = c.upload_asset(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1//1 2//1 3//1\n")
     xml = (
         b'<scene version="3.0.0">\n<default name="r" value="0.3"/>\n'
         b'<shape type="obj"><string name="filename" value="m/tri.obj"/>'

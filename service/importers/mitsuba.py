@@ -46,7 +46,7 @@ from . import mitsuba_uv
 from .errors import ImportRefused
 from .mitsuba_objects import Obj, build
 from .mitsuba_plugins import VERTEX_COLOR, Context, bsdf, integrator, rfilter, rgb
-from .mitsuba_winding import rewound, wound_against_normals
+from .mitsuba_normals import rewritten, wound_against_normals
 from .mitsuba_xml import read_scene
 from .result import Bounds, FileEntry, ImportResult, Options, apply_options, ensure_light, framing_camera
 from .sources import Source, confine
@@ -150,12 +150,12 @@ class _MitsubaImport:
             if obj.get("face_normals", False, ("boolean",)):
                 if _has_normals(self.source.read(uri, obj.label()), t):  # without them clfarm shades flat: exact
                     self.ctx.warn(obj, "face_normals dropped (the file's vertex normals are used)")
-            elif not _has_normals(self.source.read(uri, obj.label()), t):
-                self.ctx.warn(obj, f"'{uri}' has no normals: Mitsuba smooths them, clfarm shades the triangles flat")
+            elif not _has_normals(self.source.read(uri, obj.label()), t):  # Mitsuba smooths it: a copy with its normals
+                out["file"] = self.derive_file(uri, obj.label(), "smoothed.ply", lambda data, fmt=t: rewritten(data, fmt))
             else:
                 against, _ = wound_against_normals(self.source.read(uri, obj.label()), t)
                 if against:  # Mitsuba's outside follows the normals, clfarm's the winding: a copy wound by the normals
-                    out["file"] = self.derive_file(uri, obj.label(), "rewound.ply", lambda data, fmt=t: rewound(data, fmt))
+                    out["file"] = self.derive_file(uri, obj.label(), "rewound.ply", lambda data, fmt=t: rewritten(data, fmt))
         elif t == "rectangle":
             out = {"type": "rectangle", "transform": [{"matrix": _rows(m)}]}
             self.bounds.add(_apply(m, [[-1, -1, 0], [1, 1, 0], [-1, 1, 0], [1, -1, 0]]))
@@ -228,8 +228,8 @@ class _MitsubaImport:
                 # Mitsuba reads a PLY's (u, v) as clfarm does; the bitmap's rows are placed for a turned v: the
                 # same mesh with v turned (written beside the scene) carries it
                 uri = obj.get("filename", None, ("string",))
-                if out["file"].endswith("-rewound.ply"):  # both: wound by the normals and v turned
-                    out["file"] = self.derive_file(uri, obj.label(), "rewound-v-turned.ply", lambda data: rewound(data, "ply", turn_v=True))
+                if out["file"].endswith(("-rewound.ply", "-smoothed.ply")):  # both: as Mitsuba reads it and v turned
+                    out["file"] = self.derive_file(uri, obj.label(), "rewritten-v-turned.ply", lambda data: rewritten(data, "ply", turn_v=True))
                 else:
                     out["file"] = self.derive_file(uri, obj.label(), "v-turned.ply", mitsuba_uv.turned_ply)
         if mitsuba_uv.turns_v(t, bitmap):
