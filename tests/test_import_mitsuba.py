@@ -203,7 +203,9 @@ def test_face_normals_warns_only_where_the_file_has_normals(tmp_path):
     (tmp_path / "bare.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
     (tmp_path / "smooth.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1//1 2//1 3//1\n")
     face = '<boolean name="face_normals" value="true"/>'
-    warned = lambda name: [w for w in _xml(f'<shape type="obj"><string name="filename" value="{name}"/>{face}</shape>', tmp_path).warnings if "normals" in w]  # noqa: E731
+    warned = lambda name: [
+        w for w in _xml(f'<shape type="obj"><string name="filename" value="{name}"/>{face}</shape>', tmp_path).warnings if "normals" in w
+    ]  # noqa: E731
     assert warned("bare.obj") == []
     assert len(warned("smooth.obj")) == 1 and "face_normals dropped" in warned("smooth.obj")[0]
 

@@ -44,9 +44,9 @@ from ..scene.meshfile import MeshFileError, load_mesh
 from ..scene.plycolors import ply_colors_are_integers, ply_vertex_colors
 from . import mitsuba_uv
 from .errors import ImportRefused
+from .mitsuba_normals import rewritten, wound_against_normals
 from .mitsuba_objects import Obj, build
 from .mitsuba_plugins import VERTEX_COLOR, Context, bsdf, integrator, rfilter, rgb
-from .mitsuba_normals import rewritten, wound_against_normals
 from .mitsuba_xml import read_scene
 from .result import Bounds, FileEntry, ImportResult, Options, apply_options, ensure_light, framing_camera
 from .sources import Source, confine
@@ -229,7 +229,9 @@ class _MitsubaImport:
                 # same mesh with v turned (written beside the scene) carries it
                 uri = obj.get("filename", None, ("string",))
                 if out["file"].endswith(("-rewound.ply", "-smoothed.ply")):  # both: as Mitsuba reads it and v turned
-                    out["file"] = self.derive_file(uri, obj.label(), "rewritten-v-turned.ply", lambda data: rewritten(data, "ply", turn_v=True))
+                    out["file"] = self.derive_file(
+                        uri, obj.label(), "rewritten-v-turned.ply", lambda data: rewritten(data, "ply", turn_v=True)
+                    )
                 else:
                     out["file"] = self.derive_file(uri, obj.label(), "v-turned.ply", mitsuba_uv.turned_ply)
         if mitsuba_uv.turns_v(t, bitmap):
