@@ -15,7 +15,8 @@ integrator. This module places the rest:
   ``component_format`` float16 → half; sampler ``sample_count`` (default 4)
   → spp and ``seed``; ``independent`` stays independent, others are Sobol'.
 * shapes ``obj``/``ply`` (the file copied beside the scene; a ply with a bitmap: rewritten with v turned,
-  `mitsuba_uv.turned_ply`), ``rectangle``
+  `mitsuba_uv.turned_ply`; one without normals or with triangles wound against them: rewritten as Mitsuba
+  reads it, smoothed or rewound, `mitsuba_normals.rewritten`), ``rectangle``
   (the same [−1, 1]² in z = 0 as clfarm's; a textured one becomes a two-triangle
   mesh with Mitsuba's (u, v) for its bitmap), ``cube`` (box [−1, 1]³),
   ``sphere`` (center, radius), ``disk`` (clfarm's exact disk: the same unit disk and polar (u, v); with a
