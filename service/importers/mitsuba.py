@@ -15,7 +15,8 @@ integrator. This module places the rest:
   ``component_format`` float16 → half; sampler ``sample_count`` (default 4)
   → spp and ``seed``; ``independent`` stays independent, others are Sobol'.
 * shapes ``obj``/``ply`` (the file copied beside the scene; a ply with a bitmap: rewritten with v turned,
-  `mitsuba_uv.turned_ply`), ``rectangle``
+  `mitsuba_uv.turned_ply`; one without normals or with triangles wound against them: rewritten as Mitsuba
+  reads it, smoothed or rewound, `mitsuba_normals.rewritten`), ``rectangle``
   (the same [−1, 1]² in z = 0 as clfarm's; a textured one becomes a two-triangle
   mesh with Mitsuba's (u, v) for its bitmap), ``cube`` (box [−1, 1]³),
   ``sphere`` (center, radius), ``disk`` (clfarm's exact disk: the same unit disk and polar (u, v); with a
@@ -44,6 +45,7 @@ from ..scene.meshfile import MeshFileError, load_mesh
 from ..scene.plycolors import ply_colors_are_integers, ply_vertex_colors
 from . import mitsuba_uv
 from .errors import ImportRefused
+from .mitsuba_normals import rewritten, wound_against_normals
 from .mitsuba_objects import Obj, build
 from .mitsuba_plugins import VERTEX_COLOR, Context, bsdf, integrator, rfilter, rgb
 from .mitsuba_xml import read_scene
@@ -147,9 +149,14 @@ class _MitsubaImport:
             out = {"type": "mesh", "file": name, "transform": [{"matrix": _rows(m)}]}
             self.pending_meshes.append((uri, t, m))
             if obj.get("face_normals", False, ("boolean",)):
-                self.ctx.warn(obj, "face_normals dropped (the file's vertex normals, if any, are used)")
-            elif not _has_normals(self.source.read(uri, obj.label()), t):
-                self.ctx.warn(obj, f"'{uri}' has no normals: Mitsuba smooths them, clfarm shades the triangles flat")
+                if _has_normals(self.source.read(uri, obj.label()), t):  # without them clfarm shades flat: exact
+                    self.ctx.warn(obj, "face_normals dropped (the file's vertex normals are used)")
+            elif not _has_normals(self.source.read(uri, obj.label()), t):  # Mitsuba smooths it: a copy with its normals
+                out["file"] = self.derive_file(uri, obj.label(), "smoothed.ply", lambda data, fmt=t: rewritten(data, fmt))
+            else:
+                against, _ = wound_against_normals(self.source.read(uri, obj.label()), t)
+                if against:  # Mitsuba's outside follows the normals, clfarm's the winding: a copy wound by the normals
+                    out["file"] = self.derive_file(uri, obj.label(), "rewound.ply", lambda data, fmt=t: rewritten(data, fmt))
         elif t == "rectangle":
             out = {"type": "rectangle", "transform": [{"matrix": _rows(m)}]}
             self.bounds.add(_apply(m, [[-1, -1, 0], [1, 1, 0], [-1, 1, 0], [1, -1, 0]]))
@@ -222,7 +229,12 @@ class _MitsubaImport:
                 # Mitsuba reads a PLY's (u, v) as clfarm does; the bitmap's rows are placed for a turned v: the
                 # same mesh with v turned (written beside the scene) carries it
                 uri = obj.get("filename", None, ("string",))
-                out["file"] = self.derive_file(uri, obj.label(), "v-turned.ply", mitsuba_uv.turned_ply)
+                if out["file"].endswith(("-rewound.ply", "-smoothed.ply")):  # both: as Mitsuba reads it and v turned
+                    out["file"] = self.derive_file(
+                        uri, obj.label(), "rewritten-v-turned.ply", lambda data: rewritten(data, "ply", turn_v=True)
+                    )
+                else:
+                    out["file"] = self.derive_file(uri, obj.label(), "v-turned.ply", mitsuba_uv.turned_ply)
         if mitsuba_uv.turns_v(t, bitmap):
             # clfarm's v here is 1 - Mitsuba's: the checkerboards read the turned copy of the material
             out["material"] = mitsuba_uv.material_for_turned_shape(out["material"], materials, self.turned_materials)
