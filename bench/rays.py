@@ -84,19 +84,22 @@ def primary_rays(bounds: np.ndarray, width: int, height: int):
     fwd = _normalize(center + np.array([0.0, 0.0, -0.05]) * ext - eye)
     right = _normalize(np.cross(fwd, [0.0, 0.0, 1.0]))
     up = np.cross(right, fwd)
-    tan = np.tan(np.radians(40.0) / 2)
-    aspect = width / height
+    return pinhole_rays(eye, fwd, right, up, 40.0, width, height)
+
+
+def pinhole_rays(eye, fwd, right, up, fov: float, width: int, height: int):
+    """Pinhole rays from ``eye`` through pixel centres (vertical ``fov`` degrees), in TILE x TILE tile order."""
+    tan = np.tan(np.radians(fov) / 2)
     ty, tx = np.divmod(np.arange(((height + TILE - 1) // TILE) * ((width + TILE - 1) // TILE)), (width + TILE - 1) // TILE)
     ly, lx = np.divmod(np.arange(TILE * TILE), TILE)
     px = (tx[:, None] * TILE + lx[None, :]).ravel()
     py = (ty[:, None] * TILE + ly[None, :]).ravel()
     keep = (px < width) & (py < height)
     px, py = px[keep], py[keep]
-    sx = ((px + 0.5) / width * 2 - 1) * tan * aspect
+    sx = ((px + 0.5) / width * 2 - 1) * tan * width / height
     sy = (1 - (py + 0.5) / height * 2) * tan
     d = fwd[None, :] + sx[:, None] * right[None, :] + sy[:, None] * up[None, :]
-    o = np.broadcast_to(eye, d.shape)
-    return o.astype(np.float32), _normalize(d).astype(np.float32)
+    return np.broadcast_to(eye, d.shape).astype(np.float32), _normalize(d).astype(np.float32)
 
 
 def surface_points(tris: np.ndarray, n: int, rng: np.random.Generator):
@@ -164,17 +167,7 @@ def camera_rays(camera: dict, width: int, height: int):
     fwd = _normalize(np.asarray(camera["target"], np.float64) - eye)
     right = _normalize(np.cross(fwd, np.asarray(camera.get("up", (0.0, 1.0, 0.0)), np.float64)))
     up = np.cross(right, fwd)
-    tan = np.tan(np.radians(float(camera.get("fov", 40.0))) / 2)
-    ty, tx = np.divmod(np.arange(((height + TILE - 1) // TILE) * ((width + TILE - 1) // TILE)), (width + TILE - 1) // TILE)
-    ly, lx = np.divmod(np.arange(TILE * TILE), TILE)
-    px = (tx[:, None] * TILE + lx[None, :]).ravel()
-    py = (ty[:, None] * TILE + ly[None, :]).ravel()
-    keep = (px < width) & (py < height)
-    px, py = px[keep], py[keep]
-    sx = ((px + 0.5) / width * 2 - 1) * tan * width / height
-    sy = (1 - (py + 0.5) / height * 2) * tan
-    d = fwd[None, :] + sx[:, None] * right[None, :] + sy[:, None] * up[None, :]
-    return np.broadcast_to(eye, d.shape).astype(np.float32), _normalize(d).astype(np.float32)
+    return pinhole_rays(eye, fwd, right, up, float(camera.get("fov", 40.0)), width, height)
 
 
 def bounce_rays(tris, bounds, n, rng):

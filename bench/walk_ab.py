@@ -32,11 +32,9 @@ import numpy as np
 LANES_KERNELS = r"""
 #include "integrators/packet_trace.cl"
 
-__kernel void lanes_closest(GEOMETRY_PARAMS, __global const float4* org, __global const float4* dir, int n,
-                            __global float4* out) {
-    const int base = get_global_id(0) * LANES;
-    if (base >= n) return;
-    const SceneGeometry g = scene_geometry(GEOMETRY_PARAMS_ARGS);
+// The LANES rays from `base` (origin, time in w; direction) and which of them exist.
+typedef struct { lv3 o, d; lf time; li active; } LaneRays;
+inline LaneRays lane_rays(__global const float4* org, __global const float4* dir, int base, int n) {
     lf_lanes ox, oy, oz, dx, dy, dz, tm;
     li_lanes act;
     for (int l = 0; l < LANES; ++l) {
@@ -45,11 +43,22 @@ __kernel void lanes_closest(GEOMETRY_PARAMS, __global const float4* org, __globa
         dx.a[l] = dir[i].x; dy.a[l] = dir[i].y; dz.a[l] = dir[i].z;
         act.a[l] = base + l < n ? -1 : 0;
     }
+    LaneRays r;
+    r.o = v3(ox.v, oy.v, oz.v); r.d = v3(dx.v, dy.v, dz.v); r.time = tm.v; r.active = act.v;
+    return r;
+}
+
+__kernel void lanes_closest(GEOMETRY_PARAMS, __global const float4* org, __global const float4* dir, int n,
+                            __global float4* out) {
+    const int base = get_global_id(0) * LANES;
+    if (base >= n) return;
+    const SceneGeometry g = scene_geometry(GEOMETRY_PARAMS_ARGS);
+    const LaneRays r = lane_rays(org, dir, base, n);
     lf t, u, v;
     li prim;
     li_lanes H, P;
     lf_lanes T;
-    H.v = packet_closest(&g, 0, v3(ox.v, oy.v, oz.v), v3(dx.v, dy.v, dz.v), tm.v, LF(0.0f), act.v, &t, &u, &v, &prim);
+    H.v = packet_closest(&g, 0, r.o, r.d, r.time, LF(0.0f), r.active, &t, &u, &v, &prim);
     T.v = t; P.v = prim;
     for (int l = 0; l < LANES; ++l)
         if (base + l < n) out[base + l] = (float4)(H.a[l] ? T.a[l] : -1.0f, 0.0f, 0.0f, as_float(P.a[l]));
@@ -60,16 +69,9 @@ __kernel void lanes_occluded(GEOMETRY_PARAMS, __global const float4* org, __glob
     const int base = get_global_id(0) * LANES;
     if (base >= n) return;
     const SceneGeometry g = scene_geometry(GEOMETRY_PARAMS_ARGS);
-    lf_lanes ox, oy, oz, dx, dy, dz, tm;
-    li_lanes act;
-    for (int l = 0; l < LANES; ++l) {
-        const int i = min(base + l, n - 1);
-        ox.a[l] = org[i].x; oy.a[l] = org[i].y; oz.a[l] = org[i].z; tm.a[l] = org[i].w;
-        dx.a[l] = dir[i].x; dy.a[l] = dir[i].y; dz.a[l] = dir[i].z;
-        act.a[l] = base + l < n ? -1 : 0;
-    }
+    const LaneRays r = lane_rays(org, dir, base, n);
     li_lanes H;
-    H.v = packet_occluded(&g, 0, v3(ox.v, oy.v, oz.v), v3(dx.v, dy.v, dz.v), tm.v, LF(0.0f), act.v);
+    H.v = packet_occluded(&g, 0, r.o, r.d, r.time, LF(0.0f), r.active);
     for (int l = 0; l < LANES; ++l)
         if (base + l < n) out[base + l] = (float4)(H.a[l] ? 1.0f : 0.0f, 0.0f, 0.0f, 0.0f);
 }

@@ -5,22 +5,13 @@ from __future__ import annotations
 
 import json
 
-import httpx
 import numpy as np
 import pytest
 from farm_fixtures import REPO, api_farm, tiny_scene  # noqa: F401
 
+from tests.test_api_validation import http, jobs_total  # noqa: F401  (the API's client fixture and job count)
+
 HUGE = 2**64  # JSON allows any integer; numpy's int64 and the kernels' int32 do not
-
-
-@pytest.fixture(scope="module")
-def http(api_farm):
-    with httpx.Client(base_url=api_farm.url, timeout=30) as c:
-        yield c
-
-
-def jobs_total(http) -> int:
-    return len(http.get("/v1/jobs", params={"limit": 500}).json()["jobs"])
 
 
 def triangle(**fields) -> dict:
