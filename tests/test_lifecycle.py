@@ -232,6 +232,7 @@ def test_up_starts_its_api_again_after_kill_9_and_keeps_the_jobs(tmp_path):
         time.sleep(5.5)  # past API_RESTART_AFTER_S: a crash right after its start would stop the farm instead
         os.kill(api, signal.SIGKILL)
         deadline = time.monotonic() + 60
+        r = None
         while time.monotonic() < deadline:
             try:
                 r = httpx.get(f"{url}/v1/jobs/{jid}", params={"tiles": "false"}, timeout=2)
@@ -241,7 +242,7 @@ def test_up_starts_its_api_again_after_kill_9_and_keeps_the_jobs(tmp_path):
                 pass
             assert proc.poll() is None, proc.stderr.read()
             time.sleep(0.1)
-        assert r.status_code == 200 and r.json()["id"] == jid
+        assert r is not None and r.status_code == 200 and r.json()["id"] == jid, "the API did not come back in 60 s"
         assert api not in children_of(proc.pid) and proc.poll() is None
     finally:
         proc.send_signal(signal.SIGTERM)
