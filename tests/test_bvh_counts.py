@@ -5,20 +5,15 @@ beside the mesh at the root instead of inside room-sized nodes with parts of it.
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
 import numpy as np
 import pytest
 from geometry_kernels import device
 
 from bench.rays import traversal_counts
-from service.scene import validate_scene
+from tests.test_intersect_parallelogram import room_with_random_mesh
 from worker.bvh.build import EMPTY_REF, LEAF_PAR, NODE_FLOATS, decode_leaf
 from worker.geometry import GeometryBuffers, RayQueries
-from worker.scene_compile import compile_scene
 
-ROOT = Path(__file__).resolve().parents[1]
 CHILD = 48  # kernels/layout/bvh.py: the child references' row of a wide node
 
 
@@ -31,12 +26,7 @@ def dev():
 def room_with_mesh():
     """The Cornell box's six rectangles (walls, ceiling, light; its boxes removed) around 3000
     small random triangles in its middle: the bench scenes' shape, small."""
-    d = json.loads((ROOT / "examples" / "cornell-box.json").read_text())
-    d["shapes"] = [s for s in d["shapes"] if s.get("type") != "box"]
-    room = compile_scene(validate_scene(d))
-    rng = np.random.default_rng(5)
-    mesh = (rng.uniform(-0.6, 0.6, (3000, 1, 3)) + rng.normal(scale=0.03, size=(3000, 3, 3))).astype(np.float32)
-    tris = np.concatenate([room.triangles, mesh])
+    room, tris = room_with_random_mesh(np.random.default_rng(5))
     assert len(room.parallelograms) == 6
     return tris, GeometryBuffers.build(tris, None, parallelograms=room.parallelograms)
 

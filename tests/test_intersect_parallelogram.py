@@ -553,12 +553,8 @@ def test_room_walls_get_a_leaf_each_in_a_large_tree(dev):
     Cornell box alone (a small tree) stays one leaf. The hits are those of the triangle BVH."""
     box = cornell()
     assert _walk(build_bvh(box.triangles, None, pairs=box.parallelograms), box.triangles, box.parallelograms, None)[1][LEAF_PAR] == 1
-    d = json.loads((ROOT / "examples" / "cornell-box.json").read_text())
-    d["shapes"] = [s for s in d["shapes"] if s.get("type") != "box"]
-    room = compile_scene(validate_scene(d))
     rng = np.random.default_rng(5)
-    mesh = (rng.uniform(-0.6, 0.6, (3000, 1, 3)) + rng.normal(scale=0.03, size=(3000, 3, 3))).astype(np.float32)
-    tris = np.concatenate([room.triangles, mesh])
+    room, tris = room_with_random_mesh(rng)
     pairs = room.parallelograms
     assert len(pairs) == 6
     geo = GeometryBuffers.build(tris, None, parallelograms=pairs)
@@ -614,6 +610,16 @@ def packet_programs(dev):
         stack: dev.program(kernels.source_from_text(PACKET_KERNELS, f"#define PT_STACK {stack}\n" if stack else ""), ("-cl-mad-enable",))
         for stack in (0, 2)
     }
+
+
+def room_with_random_mesh(rng):
+    """The Cornell box's compiled room (its boxes removed: walls, ceiling, light) and its triangles
+    followed by 3000 small random triangles in its middle (drawn from ``rng``): the bench scenes' shape, small."""
+    d = json.loads((ROOT / "examples" / "cornell-box.json").read_text())
+    d["shapes"] = [s for s in d["shapes"] if s.get("type") != "box"]
+    room = compile_scene(validate_scene(d))
+    mesh = (rng.uniform(-0.6, 0.6, (3000, 1, 3)) + rng.normal(scale=0.03, size=(3000, 3, 3))).astype(np.float32)
+    return room, np.concatenate([room.triangles, mesh])
 
 
 def cornell():
