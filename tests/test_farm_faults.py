@@ -151,7 +151,7 @@ def test_kill_9_of_the_private_redis_is_restarted_by_the_supervisor_and_the_job_
         except FarmError as e:  # the API's first requests after the restart may still find it loading its AOF
             assert e.status == 503 and time.monotonic() < deadline + 30, e
             time.sleep(0.1)
-    assert job["state"] == "done", job
+    assert job["state"] == "done", (job["log"], [t for t in job["tiles"] if t["state"] != "done"])
     assert all(t["state"] == "done" for t in job["tiles"])
     farm.client.fetch_image(jid, tmp_path / "out.exr")
     assert_same_image(tmp_path / "out.exr", reference)

@@ -17,7 +17,9 @@ A refined job's accumulator is per round (keyed by its first sample) and
 starts from the stored sums of the samples before it (`service.refine`).
 
 A failed assembly fails the job with the reason, which clients read: the
-server's paths in it are replaced by ``<path>`` (the log has them).
+server's paths in it are replaced by ``<path>`` (the log has them). One that
+loses Redis (killed, restarting) fails nothing: its guard lapses and the
+recovery assembles the job again.
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ import threading
 import time
 from collections import OrderedDict
 from concurrent.futures import ThreadPoolExecutor
+
+import redis
 
 from .. import __version__, refine, render_cache
 from ..imaging.assemble import FilmAccumulator
@@ -104,6 +108,11 @@ class Assembler(FrameAssembly):
     def _finalize_logged(self, job_id: str) -> None:
         try:
             self.finalize(job_id)
+        except (redis.ConnectionError, redis.TimeoutError) as e:
+            # Redis away (killed, restarting, loading its AOF) is no verdict on the frame: the
+            # assembly's guard lapses one lease later and the recovery loop of whichever API sees
+            # Redis first assembles it again (every step of finalize can be repeated).
+            log.warning("assembling job %s stopped: Redis is unreachable (%s); the recovery takes it over", job_id, e)
         except Exception as e:  # a failed assembly fails the job, with the reason
             log.exception("assembling job %s failed", job_id)
             try:
