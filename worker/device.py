@@ -89,7 +89,7 @@ class KernelLauncher:
 
     The fixed arguments are set once (pyopencl re-sets every argument on each
     call otherwise: ~0.7 ms for the path tracer's 45); a launch sets only the
-    per-launch integers and the output buffers.
+    per-launch integers (by their bytes) and the output buffers.
     """
 
     def __init__(self, kernel, head: list, n_varying: int, tail: list):
@@ -109,8 +109,11 @@ class KernelLauncher:
         import numpy as np
         import pyopencl as cl
 
+        # (`_set_arg_buf`: the bytes of the int as they are, what pyopencl's own invokers call for
+        # scalars of known type; `set_arg` first tries each scalar as a buffer, a sampler and so
+        # on, one C++ exception each: ~11 us an argument against ~0.6)
         for i, v in enumerate(varying):
-            self.kernel.set_arg(self.first_varying + i, np.int32(v))
+            self.kernel._set_arg_buf(self.first_varying + i, np.int32(v))
         if self._outs is None or any(a is not b for a, b in zip(self._outs, outs, strict=False)):
             for i, a in enumerate(outs):
                 self.kernel.set_arg(self.first_out + i, a)

@@ -34,6 +34,16 @@ if TYPE_CHECKING:
 TABLE_MAX_MARGIN = SPLAT["SPLAT_TABLE_MAX_MARGIN"]
 TABLE_CHANNELS = SPLAT["SPLAT_CHANNELS"]
 
+# The splat kernels' argument types (None: a buffer), in kernels/film/splat.cl's order. Given
+# to pyopencl once (`set_scalar_arg_dtypes`), a call packs the scalars itself: without them
+# pyopencl's `set_arg` tries each scalar as a buffer, a sampler and so on first, a C++
+# exception each (~11 us a scalar: ~0.15 ms of the 13-scalar `splat_table` call, per pass).
+_I, _F = np.int32, np.float32
+SPLAT_TABLE_ARGS = [_I] * 8 + [_F] * 3 + [None] * 7
+SPLAT_RESOLVE_ARGS = [_I] * 9 + [None] * 3
+FILTER_WEIGHTS_ARGS = [_I] * 7 + [_F] * 3 + [None] * 2
+SPLAT_GATHER_ARGS = [_I] * 10 + [None] * 8
+
 
 def filter_params(f: Filter) -> tuple[int, float, float, float]:
     """(code, radius, p0, p1) as the film kernels take them (kernels/film/filters.cl)."""
@@ -89,7 +99,9 @@ class TileFilm:
         self.aov1 = cl.Buffer(device.ctx, mf.READ_WRITE, 16 * max_tile * max_tile)
         program = splat_program(device, film)
         self.kernel = cl.Kernel(program, "splat_gather")
+        self.kernel.set_scalar_arg_dtypes(SPLAT_GATHER_ARGS)
         self.weights_kernel = cl.Kernel(program, "filter_weights")
+        self.weights_kernel.set_scalar_arg_dtypes(FILTER_WEIGHTS_ARGS)
         self._weights: cl.Buffer | None = None
         self.use_table = self.margin <= TABLE_MAX_MARGIN
         if self.use_table:
@@ -97,7 +109,9 @@ class TileFilm:
             self.table_floats = span * TABLE_CHANNELS * 8
             self.table = cl.Buffer(device.ctx, mf.READ_WRITE, 4 * self.table_floats * max_tile * max_tile)
             self.table_kernel = cl.Kernel(program, "splat_table")
+            self.table_kernel.set_scalar_arg_dtypes(SPLAT_TABLE_ARGS)
             self.resolve_kernel = cl.Kernel(program, "splat_resolve")
+            self.resolve_kernel.set_scalar_arg_dtypes(SPLAT_RESOLVE_ARGS)
 
     def begin(self, tile: Tile, region: Tile) -> None:
         import pyopencl as cl
