@@ -151,7 +151,8 @@ __kernel void splat_table(
     for (int j = 0; j < span * SPLAT_CHANNELS; ++j) acc[j] = (float8)(0.0f);
     float4 a0 = (float4)(0.0f), a1 = (float4)(0.0f);
     float8 wxs[SPLAT_BLOCK];
-    float wys[SPLAT_BLOCK][8];
+    // (a union, not vstore8 into a float[8]: PoCL's vstore8 to private memory is a library call per sample)
+    union { float8 v; float a[8]; } wys[SPLAT_BLOCK];
     float4 ls[SPLAT_BLOCK];
     for (int s0 = 0; s0 < n_samples; s0 += SPLAT_BLOCK) {
         const int nb = min(SPLAT_BLOCK, n_samples - s0);
@@ -162,7 +163,7 @@ __kernel void splat_table(
             const float8 wx = filter1(SPLAT_FILTER, filter_r, filter_p0, filter_p1, (float8)(f.x - qx) - centres);
             wxs[b] = in_span ? wx : (float8)(0.0f);
             const float8 wy = filter1(SPLAT_FILTER, filter_r, filter_p0, filter_p1, (float8)(f.y - qy) - centres);
-            vstore8(in_span ? wy : (float8)(0.0f), 0, wys[b]);
+            wys[b].v = in_span ? wy : (float8)(0.0f);
             a0 += aov0[i];
             a1 += aov1[i];
         }
@@ -170,7 +171,7 @@ __kernel void splat_table(
             float8 sr = acc[j * SPLAT_CHANNELS + 0], sg = acc[j * SPLAT_CHANNELS + 1], sb = acc[j * SPLAT_CHANNELS + 2];
             float8 sc = acc[j * SPLAT_CHANNELS + 3], sw = acc[j * SPLAT_CHANNELS + 4];
             for (int b = 0; b < nb; ++b) {
-                const float8 w = wxs[b] * (float8)(wys[b][j]);
+                const float8 w = wxs[b] * (float8)(wys[b].a[j]);
                 const float4 L = ls[b];
                 sr += w * L.x; sg += w * L.y; sb += w * L.z; sc += w * L.w; sw += w;
             }

@@ -337,6 +337,17 @@ inline li light_sample(const SceneData* sd, lv3 x, lf time, lf u_sel, lv2 u, Lig
     lv3 p = v3_splat(LF(0.0f)), n = v3_splat(LF(1.0f));
     lf pdf = LF(0.0f);
     li is = (type == LIGHT_TRIANGLE) | (type == LIGHT_DISK);
+    // Where every lane took a triangle or disk (a scene of area lights: the Cornell box), the
+    // direction's d, d2, |d| and 1 / |d| below are the area branch's: kept, not computed again
+    // (a square root and a division on the path to the shadow ray; the same floats, where
+    // lf_rsqrt is 1 / lf_sqrt: not with AVX-512's estimate, LANE_HAVE_RSQRT).
+#ifdef LANE_HAVE_RSQRT
+    const int all_area = 0;
+#else
+    const int all_area = lall(is);
+#endif
+    lv3 d_area = v3_splat(LF(0.0f));
+    lf d2_area = LF(0.0f), dist_area = LF(0.0f), inv_area = LF(0.0f);
     if (lany(is)) {
         lv3 tp, tn, dp, dn;
         lf area = hd.area;
@@ -360,7 +371,16 @@ inline li light_sample(const SceneData* sd, lv3 x, lf time, lf u_sel, lv2 u, Lig
 #endif
         lv3 d = v3_sub(tp, x);
         lf d2 = v3_dot(d, d);
-        lf cosl = lf_abs(v3_dot(tn, d)) * lf_rsqrt(d2);
+#ifdef LANE_HAVE_RSQRT
+        const lf inv_d = lf_rsqrt(d2);
+#else
+        dist_area = lf_sqrt(d2);
+        const lf inv_d = 1.0f / dist_area;   // lf_rsqrt(d2)
+#endif
+        lf cosl = lf_abs(v3_dot(tn, d)) * inv_d;
+        d_area = d;
+        d2_area = d2;
+        inv_area = inv_d;
         p = v3_sel(is, tp, p);
         n = v3_sel(is, tn, n);
         pdf = is ? pmf * d2 / (area * cosl) : pdf;
@@ -442,11 +462,20 @@ inline li light_sample(const SceneData* sd, lv3 x, lf time, lf u_sel, lv2 u, Lig
     }
 #endif
 
-    lv3 d = v3_sub(p, x);
-    lf d2 = v3_dot(d, d);
-    lf dist = lf_sqrt(d2);
+    lv3 d;
+    lf d2, dist, inv;
+    if (all_area) {   // (p is the area branch's point in every lane; lf_rsqrt is 1 / lf_sqrt here)
+        d = d_area;
+        d2 = d2_area;
+        dist = dist_area;
+        inv = inv_area;
+    } else {
+        d = v3_sub(p, x);
+        d2 = v3_dot(d, d);
+        dist = lf_sqrt(d2);
+        inv = 1.0f / dist;
+    }
     ok &= dist > 0.0f;
-    lf inv = 1.0f / dist;
     ls->wi = v3_scale(d, inv);
     ls->dist = dist;
     ls->Le = Le;
