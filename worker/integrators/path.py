@@ -41,7 +41,12 @@ SAMPLER_KIND = {"sobol": 0, "independent": 1}
 BUILD_OPTIONS = ("-cl-mad-enable",)
 LANES = 8  # paths per work-item (one per SIMD lane) where the CPU has no AVX-512: see default_lanes
 LOCAL_SIZE = 8
-ROUNDS = 16
+# Samples per lane of a work-item: a work-item's last paths run with its other lanes idle, a
+# tail that more rounds make a smaller share. 32 against 16 (2026-12-18, AVX2, 8 lanes, one
+# process rendering with each in turn, 6 rounds): Cornell box 1.031, statue 100k diffuse 1.034,
+# terrain 100k gold 1.032 (medians); the radiance within 4e-6 (the shadow rays' sums in another
+# order: a queue flushes at other bounces). docs/benchmarks.md.
+ROUNDS = 32
 PACKET_MAX_PRIMS = 512  # measured crossover: ~700-900 triangles of a terrain scene
 
 
