@@ -123,19 +123,21 @@ inline int8 sq_compress_index(int bits) {
 #endif
 inline void shadow_push(ShadowQueue* q, int bits, lv3 o, lv3 d, lf tmax, lf time, lv3 c, li item) {
     SQ_COMPRESS_INDEX(bits);
-    SQ_APPEND(q->tm, q->n, time, bits);
-    SQ_APPEND(q->ox, q->n, o.x, bits);
-    SQ_APPEND(q->oy, q->n, o.y, bits);
-    SQ_APPEND(q->oz, q->n, o.z, bits);
-    SQ_APPEND(q->dx, q->n, d.x, bits);
-    SQ_APPEND(q->dy, q->n, d.y, bits);
-    SQ_APPEND(q->dz, q->n, d.z, bits);
-    SQ_APPEND(q->tmax, q->n, tmax, bits);
-    SQ_APPEND(q->cr, q->n, c.x, bits);
-    SQ_APPEND(q->cg, q->n, c.y, bits);
-    SQ_APPEND(q->cb, q->n, c.z, bits);
-    SQ_APPEND_I(q->item, q->n, item, bits);
-    q->n += __builtin_popcount(bits);
+    // (n read once: the rows' stores are may_alias, so q->n was loaded again after each of them)
+    const int n = q->n;
+    SQ_APPEND(q->tm, n, time, bits);
+    SQ_APPEND(q->ox, n, o.x, bits);
+    SQ_APPEND(q->oy, n, o.y, bits);
+    SQ_APPEND(q->oz, n, o.z, bits);
+    SQ_APPEND(q->dx, n, d.x, bits);
+    SQ_APPEND(q->dy, n, d.y, bits);
+    SQ_APPEND(q->dz, n, d.z, bits);
+    SQ_APPEND(q->tmax, n, tmax, bits);
+    SQ_APPEND(q->cr, n, c.x, bits);
+    SQ_APPEND(q->cg, n, c.y, bits);
+    SQ_APPEND(q->cb, n, c.z, bits);
+    SQ_APPEND_I(q->item, n, item, bits);
+    q->n = n + __builtin_popcount(bits);
 }
 
 // Trace the first min(n, LANES) entries and drop them from the queue.
