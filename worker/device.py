@@ -112,8 +112,9 @@ class KernelLauncher:
         # (`_set_arg_buf`: the bytes of the int as they are, what pyopencl's own invokers call for
         # scalars of known type; `set_arg` first tries each scalar as a buffer, a sampler and so
         # on, one C++ exception each: ~11 us an argument against ~0.6)
+        set_int = getattr(self.kernel, "_set_arg_buf", None) or self.kernel.set_arg  # (a pyopencl without it: the public call)
         for i, v in enumerate(varying):
-            self.kernel._set_arg_buf(self.first_varying + i, np.int32(v))
+            set_int(self.first_varying + i, np.int32(v))
         if self._outs is None or any(a is not b for a, b in zip(self._outs, outs, strict=False)):
             for i, a in enumerate(outs):
                 self.kernel.set_arg(self.first_out + i, a)
