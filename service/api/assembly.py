@@ -17,7 +17,9 @@ A refined job's accumulator is per round (keyed by its first sample) and
 starts from the stored sums of the samples before it (`service.refine`).
 
 A failed assembly fails the job with the reason, which clients read: the
-server's paths in it are replaced by ``<path>`` (the log has them).
+server's paths in it are replaced by ``<path>`` (the log has them). Redis
+going away mid-assembly is not a failure of the job: the assembly is left to
+`recover`, once the guard lapses.
 """
 
 from __future__ import annotations
@@ -28,10 +30,13 @@ import time
 from collections import OrderedDict
 from concurrent.futures import ThreadPoolExecutor
 
+import redis
+
 from .. import __version__, refine, render_cache
 from ..imaging.assemble import FilmAccumulator
 from ..imaging.exr import write_frame
 from ..imaging.preview import png_bytes, write_png
+from ..protocol.connection import QueueUnavailable
 from ..protocol.queue import Queue
 from ..protocol.tile_result import TileResult
 from ..scene import Scene, tile_grid, validate_scene
@@ -41,6 +46,10 @@ from .frame_assembly import FrameAssembly, accumulator_key
 from .redaction import Redactor
 
 log = logging.getLogger("clfarm.api.assembly")
+
+TRANSIENT_REDIS_ERRORS = (redis.ConnectionError, redis.TimeoutError, redis.exceptions.ReadOnlyError, QueueUnavailable)
+"""Errors that say Redis is unreachable for now, not that the job cannot be assembled (BusyLoadingError,
+Redis loading its AOF after a restart, is a ConnectionError)."""
 
 
 class Assembler(FrameAssembly):
@@ -104,6 +113,10 @@ class Assembler(FrameAssembly):
     def _finalize_logged(self, job_id: str) -> None:
         try:
             self.finalize(job_id)
+        except TRANSIENT_REDIS_ERRORS as e:
+            # Redis went away (killed, restarting, loading its AOF, failing over) mid-assembly: nothing
+            # is wrong with the job. Its guard lapses after a lease and `recover` assembles it again.
+            log.warning("assembling job %s was interrupted by Redis (%s): it is assembled again once Redis is back", job_id, e)
         except Exception as e:  # a failed assembly fails the job, with the reason
             log.exception("assembling job %s failed", job_id)
             try:

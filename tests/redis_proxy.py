@@ -1,0 +1,73 @@
+"""A unix-socket proxy in front of a real redis-server that can cut chosen commands.
+
+`RedisProxy(upstream, path)` forwards every connection made to ``path`` to the Redis on the
+``upstream`` socket, byte for byte. ``cut(pattern, times)`` arms it: the next ``times`` client
+writes that contain ``pattern`` (a script's sha1, a key) are not forwarded; the proxy closes that
+connection instead, which the client reads as Redis dropping it (ConnectionError), the command
+never run. ``cuts`` counts them, so a test can check that the fault really happened. It stands
+in for a Redis killed or restarted at exactly one moment of a job's life, without a race.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+import threading
+from pathlib import Path
+
+
+class RedisProxy:
+    def __init__(self, upstream: str | Path, path: str | Path):
+        self.upstream = str(upstream)
+        self.path = str(path)
+        self.cuts = 0
+        self._pattern = b""
+        self._left = 0
+        self._lock = threading.Lock()
+        self._server = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        self._server.bind(self.path)
+        self._server.listen(64)
+        threading.Thread(target=self._accept, daemon=True).start()
+
+    def cut(self, pattern: bytes, times: int) -> None:
+        with self._lock:
+            self._pattern, self._left = pattern, times
+
+    def _should_cut(self, chunk: bytes) -> bool:
+        with self._lock:
+            if self._left > 0 and self._pattern in chunk:
+                self._left -= 1
+                self.cuts += 1
+                return True
+            return False
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                client, _ = self._server.accept()
+            except OSError:
+                return  # closed
+            up = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            try:
+                up.connect(self.upstream)
+            except OSError:
+                client.close()
+                continue
+            threading.Thread(target=self._pump, args=(client, up, True), daemon=True).start()
+            threading.Thread(target=self._pump, args=(up, client, False), daemon=True).start()
+
+    def _pump(self, src: socket.socket, dst: socket.socket, from_client: bool) -> None:
+        try:
+            while chunk := src.recv(65536):
+                if from_client and self._should_cut(chunk):
+                    break
+                dst.sendall(chunk)
+        except OSError:
+            pass
+        for s in (src, dst):
+            with contextlib.suppress(OSError):
+                s.shutdown(socket.SHUT_RDWR)
+            s.close()
+
+    def close(self) -> None:
+        self._server.close()
