@@ -4,8 +4,10 @@
 ``upstream`` socket, byte for byte. ``cut(pattern, times)`` arms it: the next ``times`` client
 writes that contain ``pattern`` (a script's sha1, a key) are not forwarded; the proxy closes that
 connection instead, which the client reads as Redis dropping it (ConnectionError), the command
-never run. ``cuts`` counts them, so a test can check that the fault really happened. It stands
-in for a Redis killed or restarted at exactly one moment of a job's life, without a race.
+never run. With ``after=True`` the command is forwarded and run, and the connection is closed
+instead of passing its reply on: Redis died after the write, before answering. ``cuts``
+counts them, so a test can check that the fault really happened. It stands in for a Redis
+killed or restarted at exactly one moment of a job's life, without a race.
 """
 
 from __future__ import annotations
@@ -23,23 +25,25 @@ class RedisProxy:
         self.cuts = 0
         self._pattern = b""
         self._left = 0
+        self._after = False
         self._lock = threading.Lock()
         self._server = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         self._server.bind(self.path)
         self._server.listen(64)
         threading.Thread(target=self._accept, daemon=True).start()
 
-    def cut(self, pattern: bytes, times: int) -> None:
+    def cut(self, pattern: bytes, times: int, after: bool = False) -> None:
         with self._lock:
-            self._pattern, self._left = pattern, times
+            self._pattern, self._left, self._after = pattern, times, after
 
-    def _should_cut(self, chunk: bytes) -> bool:
+    def _should_cut(self, chunk: bytes) -> str:
+        """"" (forward it), "before" (drop it and the connection) or "after" (forward it, drop the reply)."""
         with self._lock:
             if self._left > 0 and self._pattern in chunk:
                 self._left -= 1
                 self.cuts += 1
-                return True
-            return False
+                return "after" if self._after else "before"
+            return ""
 
     def _accept(self) -> None:
         while True:
@@ -53,14 +57,20 @@ class RedisProxy:
             except OSError:
                 client.close()
                 continue
-            threading.Thread(target=self._pump, args=(client, up, True), daemon=True).start()
-            threading.Thread(target=self._pump, args=(up, client, False), daemon=True).start()
+            reply_cut = threading.Event()  # set: the next reply on this connection is not passed on
+            threading.Thread(target=self._pump, args=(client, up, reply_cut, True), daemon=True).start()
+            threading.Thread(target=self._pump, args=(up, client, reply_cut, False), daemon=True).start()
 
-    def _pump(self, src: socket.socket, dst: socket.socket, from_client: bool) -> None:
+    def _pump(self, src: socket.socket, dst: socket.socket, reply_cut: threading.Event, from_client: bool) -> None:
         try:
             while chunk := src.recv(65536):
-                if from_client and self._should_cut(chunk):
+                if not from_client and reply_cut.is_set():
                     break
+                how = self._should_cut(chunk) if from_client else ""
+                if how == "before":
+                    break
+                if how == "after":
+                    reply_cut.set()
                 dst.sendall(chunk)
         except OSError:
             pass
