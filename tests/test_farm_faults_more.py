@@ -6,10 +6,15 @@ content), so nothing races the wall clock."""
 from __future__ import annotations
 
 import hashlib
+import os
+import shutil
+import subprocess
+import time
 from collections.abc import Iterator
 
+import httpx
 import pytest
-from farm_fixtures import TestFarm, assert_same_image, render_in_process, tiny_scene
+from farm_fixtures import TestFarm, assert_same_image, farm_factory, render_in_process, tiny_scene  # noqa: F401
 from redis_proxy import RedisProxy
 
 from service.protocol.scripts import source
@@ -54,3 +59,38 @@ def test_redis_lost_while_the_final_frame_is_assembled_does_not_fail_the_job(pro
     assert all(t["state"] == "done" and t["attempts"] == 1 for t in job["tiles"]), job["tiles"]
     farm.client.fetch_image(jid, tmp_path / "out.exr")
     assert_same_image(tmp_path / "out.exr", render_in_process(scene))
+
+
+def _limit_file_size(pid: int, soft: str) -> None:
+    """RLIMIT_FSIZE of a running process (its soft limit only, so it can be lifted again): past it
+    a write fails with EFBIG, as one fails with ENOSPC on a full disk (Python ignores SIGXFSZ)."""
+    subprocess.run(["prlimit", f"--pid={pid}", f"--fsize={soft}:unlimited"], check=True)
+
+
+@pytest.mark.skipif(shutil.which("prlimit") is None, reason="needs util-linux's prlimit")
+def test_storage_that_cannot_be_written_is_a_clear_507_and_the_job_finishes_once_it_can(farm_factory, tmp_path):
+    """A full disk under the API answered every upload with a bare 500 Internal Server Error (the worker
+    retried without saying why, the client saw nothing to fix). Now it is 507 naming the system's
+    error; the worker keeps its tiles and retries, and the job ends done once the disk has room."""
+    farm = farm_factory(workers=1, lease=2.0)
+    farm.wait_workers(1)
+    scene = tiny_scene(width=32, height=16, spp=8, seed=12)
+    jid = farm.client.submit(scene)["id"]  # (the scene is stored before the disk fills)
+    _limit_file_size(farm.api.pid, "1024")
+    try:
+        r = httpx.post(f"{farm.url}/v1/assets", content=os.urandom(4096), headers={"content-type": "application/octet-stream"})
+        assert r.status_code == 507, r.text
+        assert "storage cannot be written: File too large" in r.json()["detail"], r.json()
+        worker_log = farm.logs / "worker0.log"
+        deadline = time.monotonic() + 60
+        while "HTTP 507: the farm's storage cannot be written" not in worker_log.read_text():
+            assert time.monotonic() < deadline, farm.log_tail("worker0")
+            time.sleep(0.05)
+        assert farm.client.job(jid)["state"] == "running"
+    finally:
+        _limit_file_size(farm.api.pid, "unlimited")
+    job = farm.wait_job(jid, timeout=60)
+    assert job["state"] == "done", job
+    farm.client.fetch_image(jid, tmp_path / "out.exr")
+    assert_same_image(tmp_path / "out.exr", render_in_process(scene))
+    assert "Internal Server Error" not in worker_log.read_text()

@@ -5,7 +5,8 @@ machine without OpenCL. Every error body is an RFC 9457 problem details
 object, ``application/problem+json`` with ``type``, ``title``, ``status``,
 ``detail``, ``instance`` and ``errors`` (`service.api.problem_details`); request validation errors are 422 with one message per
 wrong field (``query.priority: ...``); Redis being unreachable is 503, so a
-client (or a worker) knows to retry. No error body names a file of the
+client (or a worker) knows to retry; so is storage that cannot be written (a full or
+read-only disk, a quota: 507, or 503), which names the system's error. No error body names a file of the
 server's: paths in an error's text are replaced by ``<path>``
 (`service.api.redaction`).
 
@@ -22,6 +23,7 @@ runs).
 from __future__ import annotations
 
 import asyncio
+import errno
 import logging
 from collections.abc import Mapping
 from contextlib import asynccontextmanager
@@ -115,6 +117,29 @@ def _install_error_handlers(app: FastAPI, redact: Redactor) -> None:
         outage.failed(e)  # one line when Redis goes, one when it is back: not one per request
         msg = f"Redis is unavailable: {e}"
         return body(request, 503, msg, [msg], {"Retry-After": "1"})
+
+    @app.exception_handler(OSError)
+    async def storage_unwritable(request: Request, e: OSError):
+        # A full disk (or quota, or file-size limit) or a storage directory that cannot be written was a
+        # bare 500: the uploader retries (a worker keeps its tile), and the reply says what to fix.
+        status = _STORAGE_ERRNOS.get(e.errno or 0)
+        if status is None:
+            log.error("%s %s failed", request.method, request.url.path, exc_info=e)
+            return body(request, 500, "Internal Server Error", ["Internal Server Error"])
+        log.error("the farm's storage cannot be written (%s %s): %s", request.method, request.url.path, e)
+        msg = f"the farm's storage cannot be written: {e.strerror or e} (free space on, or fix, the API's data directory; then retry)"
+        return body(request, status, msg, [msg], {"Retry-After": "5"})
+
+
+_STORAGE_ERRNOS = {
+    errno.ENOSPC: 507,
+    errno.EDQUOT: 507,
+    errno.EFBIG: 507,
+    errno.EROFS: 503,
+    errno.EACCES: 503,
+    errno.EPERM: 503,
+}
+"""The storage errors an operator fixes (507 Insufficient Storage for space, 503 for a directory not writable)."""
 
 
 def _install_docs(app: FastAPI) -> None:
