@@ -8,13 +8,14 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
+import signal
 import subprocess
 import time
 from collections.abc import Iterator
 
 import httpx
 import pytest
-from farm_fixtures import TestFarm, assert_same_image, farm_factory, render_in_process, tiny_scene  # noqa: F401
+from farm_fixtures import TestFarm, assert_same_image, farm_factory, render_in_process, slow_spp, tiny_scene  # noqa: F401
 from redis_proxy import RedisProxy
 
 from service.protocol.scripts import source
@@ -94,3 +95,52 @@ def test_storage_that_cannot_be_written_is_a_clear_507_and_the_job_finishes_once
     farm.client.fetch_image(jid, tmp_path / "out.exr")
     assert_same_image(tmp_path / "out.exr", render_in_process(scene))
     assert "Internal Server Error" not in worker_log.read_text()
+
+
+def test_a_worker_stopped_past_its_lease_then_continued_has_its_late_result_refused(farm_factory, tmp_path):
+    """SIGSTOP of a worker mid-tile, past its lease: the tile is taken over; after SIGCONT the stopped
+    worker's late result must not count (its fence is stale), the tile is done once, by the other
+    worker, and the image is right."""
+    farm = farm_factory(workers=0, lease=1.0)
+    victim = farm.add_worker(CLFARM_WORKER_ID="victim")
+    farm.add_worker(CLFARM_WORKER_ID="other")
+    farm.wait_workers(2)
+    scene = tiny_scene(width=32, height=16, tile=16, spp=slow_spp(1.0), seed=13)
+    jid = farm.client.submit(scene)["id"]
+    tile = wait_rendering(farm, jid, "victim")["index"]
+    os.kill(victim.pid, signal.SIGSTOP)
+    try:
+        taken = _poll(lambda: farm.client.job(jid)["tiles"][tile], lambda t: t["worker"] == "other", 60)
+        assert taken["attempts"] == 2, taken
+    finally:
+        os.kill(victim.pid, signal.SIGCONT)
+    victim_log = farm.logs / f"{farm.log_name(victim)}.log"
+    _poll(victim_log.read_text, lambda text: "lost the lease on" in text or "result dropped" in text, 60)
+    job = farm.wait_job(jid, timeout=60)
+    assert job["state"] == "done", job
+    t = job["tiles"][tile]
+    assert t["worker"] == "other" and t["attempts"] == 2, t
+    assert victim.poll() is None, "the continued worker died"
+    farm.client.fetch_image(jid, tmp_path / "out.exr")
+    assert_same_image(tmp_path / "out.exr", render_in_process(scene))
+
+
+def _poll(read, ok, timeout: float):
+    """``read()`` until ``ok`` of it (the last value), or AssertionError after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = read()
+        if ok(value):
+            return value
+        assert time.monotonic() < deadline, value
+        time.sleep(0.05)
+
+
+def wait_rendering(farm: TestFarm, job_id: str, worker: str) -> dict:
+    """Until a tile of the job is mid-render (a pass done) on ``worker``."""
+    tiles = _poll(
+        lambda: farm.client.job(job_id)["tiles"],
+        lambda ts: any(t["state"] == "rendering" and (t["progress"] or 0) > 0 and t["worker"] == worker for t in ts),
+        60,
+    )
+    return next(t for t in tiles if t["state"] == "rendering" and (t["progress"] or 0) > 0 and t["worker"] == worker)
