@@ -5,7 +5,8 @@
 writes that contain ``pattern`` (a script's sha1, a key) are not forwarded; the proxy closes that
 connection instead, which the client reads as Redis dropping it (ConnectionError), the command
 never run. With ``after=True`` the command is forwarded and run, and the connection is closed
-instead of passing its reply on: Redis died after the write, before answering. ``cuts``
+instead of passing its reply on: Redis died after the write, before answering. ``on_cut`` (a
+callable) runs at each cut, before the connection closes: to kill -9 the process that sent it. ``cuts``
 counts them, so a test can check that the fault really happened. It stands in for a Redis
 killed or restarted at exactly one moment of a job's life, without a race.
 """
@@ -15,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import socket
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 
@@ -26,15 +28,16 @@ class RedisProxy:
         self._pattern = b""
         self._left = 0
         self._after = False
+        self._on_cut: Callable[[], object] | None = None
         self._lock = threading.Lock()
         self._server = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         self._server.bind(self.path)
         self._server.listen(64)
         threading.Thread(target=self._accept, daemon=True).start()
 
-    def cut(self, pattern: bytes, times: int, after: bool = False) -> None:
+    def cut(self, pattern: bytes, times: int, after: bool = False, on_cut: Callable[[], object] | None = None) -> None:
         with self._lock:
-            self._pattern, self._left, self._after = pattern, times, after
+            self._pattern, self._left, self._after, self._on_cut = pattern, times, after, on_cut
 
     def _should_cut(self, chunk: bytes) -> str:
         """"" (forward it), "before" (drop it and the connection) or "after" (forward it, drop the reply)."""
@@ -42,6 +45,8 @@ class RedisProxy:
             if self._left > 0 and self._pattern in chunk:
                 self._left -= 1
                 self.cuts += 1
+                if self._on_cut is not None:
+                    self._on_cut()
                 return "after" if self._after else "before"
             return ""
 

@@ -62,6 +62,27 @@ def test_redis_lost_while_the_final_frame_is_assembled_does_not_fail_the_job(pro
     assert_same_image(tmp_path / "out.exr", render_in_process(scene))
 
 
+
+@pytest.mark.parametrize("script", ["complete_batch", "finish"])
+def test_kill_9_of_the_api_mid_upload_or_mid_assembly_loses_nothing(proxied, tmp_path, script):
+    """The API killed at the exact moment it sends a tile batch's completion (the tiles stored, not yet
+    done) or the job's finish (the frame written, the job not yet done); started again, the job ends
+    done with every tile once and the right image."""
+    farm, proxy = proxied
+    scene = tiny_scene(width=32, height=16, spp=8, seed=14)
+    api = farm.api
+    assert api is not None
+    proxy.cut(script_sha(script), times=1, on_cut=lambda: os.kill(api.pid, signal.SIGKILL))
+    jid = farm.client.submit(scene)["id"]
+    api.wait(timeout=60)
+    assert proxy.cuts >= 1 and api.returncode == -signal.SIGKILL
+    farm.start_api()
+    job = farm.wait_job(jid, timeout=60)
+    assert job["state"] == "done", job
+    assert all(t["state"] == "done" and t["attempts"] == 1 for t in job["tiles"]), job["tiles"]
+    farm.client.fetch_image(jid, tmp_path / "out.exr")
+    assert_same_image(tmp_path / "out.exr", render_in_process(scene))
+
 def _limit_file_size(pid: int, soft: str) -> None:
     """RLIMIT_FSIZE of a running process (its soft limit only, so it can be lifted again): past it
     a write fails with EFBIG, as one fails with ENOSPC on a full disk (Python ignores SIGXFSZ)."""
