@@ -157,17 +157,96 @@ def test_binary_ply_reads_as_trimesh_reads_it(order, attrs, quads):
     np.testing.assert_allclose(corners(ours), corners(ref), atol=1e-6)
 
 
-def test_ply_with_polygons_of_several_sizes_goes_to_the_general_reader():
-    v, q, _, _ = grid(3)
-    data = ply_bytes(v, q)
-    tri = ply_bytes(v, q[:, :3])
-    mixed = data.replace(b"element face 4", b"element face 5") + tri[tri.index(b"end_header\n") + 11 + len(v) * 13 :][:13]
-    with pytest.raises(meshfile._Unsupported):
-        meshfile._ply_fast(mixed)
-    try:  # trimesh decides; whatever it says is a mesh or a MeshFileError, never a crash
-        assert len(load_mesh(mixed, "ply").faces) == 9
-    except MeshFileError as e:
-        assert "PLY" in str(e)
+_STRUCT = {"uchar": "B", "ushort": "H", "int": "i", "uint": "I", "float": "f"}
+
+
+def walked_ply(order: str, faces: list[dict], props: list[tuple], before: list[tuple] = (), v=None) -> bytes:
+    """A binary PLY written record by record: ``props`` are the face element's properties in order,
+    ``("list", count type, item type, name)`` or ``(type, name)``; each face is {name: value}, a list's
+    count written as given by ``"#" + name`` when present (a count that lies). ``before``: elements
+    ``(name, props, records)`` between the vertices and the faces."""
+    import struct
+
+    e = "<" if order == "le" else ">"
+    v = grid(4)[0] if v is None else v
+    head = ["ply", f"format binary_{'little' if order == 'le' else 'big'}_endian 1.0", f"element vertex {len(v)}"]
+    head += [f"property float {a}" for a in "xyz"]
+    body = b"".join(struct.pack(e + "fff", *p) for p in v)
+
+    def element(name, props, records):
+        nonlocal body
+        head.append(f"element {name} {len(records)}")
+        head.extend("property " + " ".join(p) for p in props)
+        for r in records:
+            for p in props:
+                if p[0] == "list":
+                    items = r[p[3]]
+                    body += struct.pack(e + _STRUCT[p[1]], r.get("#" + p[3], len(items)))
+                    body += b"".join(struct.pack(e + _STRUCT[p[2]], x) for x in items)
+                else:
+                    body += struct.pack(e + _STRUCT[p[0]], r[p[1]])
+
+    for name, eprops, records in before:
+        element(name, eprops, records)
+    element("face", props, faces)
+    return ("\n".join([*head, "end_header"]) + "\n").encode() + body
+
+
+def fans(polygons) -> np.ndarray:
+    """The brute-force reference: each polygon fan-triangulated, in order."""
+    return np.array([(p[0], p[i], p[i + 1]) for p in polygons for i in range(1, len(p) - 1)], np.int64)
+
+
+@pytest.mark.parametrize("order", ["le", "be"])
+@pytest.mark.parametrize("count_type", ["uchar", "ushort", "int"])
+@pytest.mark.parametrize("index_type", ["int", "uint", "ushort"])
+@pytest.mark.parametrize("name", ["vertex_indices", "vertex_index"])
+def test_binary_ply_with_polygons_of_several_sizes_and_extra_lists_reads_every_face(order, count_type, index_type, name):
+    """trimesh reads a binary PLY's lists at the first record's length: triangles and quads mixed (as
+    Blender writes them) were refused as "PLY is unexpected length!", and so was any extra list (texture
+    coordinates per face, a list element before the faces). Now each record is read at its own length."""
+    polys = [[0, 1, 2], [2, 3, 4, 5], [5, 6, 7], [8, 9, 10, 11, 12], [3, 4, 5, 6]]
+    index = ("list", count_type, index_type, name)
+    layouts = {
+        "mixed": ([index], [{name: p} for p in polys], []),
+        "scalars around": ([("uchar", "flags"), index, ("int", "material")], [{"flags": 7, name: p, "material": 2} for p in polys], []),
+        "uv list before": ([("list", "uchar", "float", "texcoord"), index], [{"texcoord": [0.5] * 2 * len(p), name: p} for p in polys], []),
+        "list element before": (
+            [index],
+            [{name: p} for p in polys],
+            [("group", [("list", "uchar", "int", "ids")], [{"ids": [1, 2, 3]}, {"ids": []}])],
+        ),
+    }
+    for layout, (props, faces, before) in layouts.items():
+        mesh = load_mesh(walked_ply(order, faces, props, before), "ply")
+        np.testing.assert_array_equal(mesh.faces, fans(polys), err_msg=layout)
+        np.testing.assert_allclose(mesh.vertices, grid(4)[0], atol=1e-6, err_msg=layout)
+
+
+@pytest.mark.parametrize("order", ["le", "be"])
+@pytest.mark.parametrize("count_type", ["uchar", "ushort", "int"])
+@pytest.mark.parametrize(
+    "faces, message",
+    [
+        ([[0, 1, 2], [], [5, 6, 7]], "fewer than 3 vertices"),
+        ([[0, 1, 2], [4], [5, 6, 7]], "fewer than 3 vertices"),
+        ([[0, 1, 2], [4, 5], [5, 6, 7]], "fewer than 3 vertices"),
+        ([[0, 1], [2, 3, 4]], "fewer than 3 vertices"),
+        ([[0, 1, 2], [2, 3, 4, "#255"]], "the file ends"),  # a count past the file's end (it read as a triangle)
+        ([[0, 1, 2, "#255"], [2, 3, 4]], "the file ends"),
+        ([[0, 1, 2], [2, 3, 4, 5], [0, 1, 2, "#9"]], "the file ends"),
+    ],
+)
+def test_binary_ply_faces_whose_counts_lie_are_refused_naming_why(order, count_type, faces, message):
+    records = []
+    for f in faces:
+        lie = [x for x in f if isinstance(x, str)]
+        records.append(
+            {"vertex_indices": [x for x in f if not isinstance(x, str)], **({"#vertex_indices": int(lie[0][1:])} if lie else {})}
+        )
+    data = walked_ply(order, records, [("list", count_type, "int", "vertex_indices")])
+    with pytest.raises(MeshFileError, match=message):
+        load_mesh(data, "ply")
 
 
 @pytest.mark.parametrize("cut", [10, 200, -1])

@@ -9,9 +9,11 @@ one pass without the GIL, ~0.3 s for a 1.3M-triangle OBJ) or, where it is not
 built or the file is not in the plain layout, by numpy splitting out those
 lines once and parsing their numbers in one go (the same arrays, bit for bit;
 ``f`` corners as ``v``, ``v/t``, ``v//n`` or ``v/t/n``, negative indices
-relative to the elements defined so far, polygons fan-triangulated). The rest
-(ASCII PLY, binary PLY with polygons of several sizes, OBJ mixing corner
-layouts, indented lines or line continuations) goes through trimesh.
+relative to the elements defined so far, polygons fan-triangulated). A binary PLY
+with polygons of several sizes or other list properties is walked record by
+record (each list at its own length; its corners gathered at once). The rest
+(ASCII PLY, OBJ mixing corner layouts, indented lines or line continuations)
+goes through trimesh.
 
 Polygons are triangulated by the loader; vertex normals are kept when the
 file has them (smooth shading) and dropped otherwise (flat shading from the
@@ -173,8 +175,9 @@ def _checked(mesh: MeshData, max_coordinate: float | None) -> MeshData:
 
 
 class _Unsupported(Exception):
-    """A layout the fast readers leave to trimesh (rare: mixed OBJ corner layouts,
-    ASCII PLY, binary PLY with polygons of several sizes or extra list properties)."""
+    """A layout the fast readers leave to a slower one (rare: mixed OBJ corner layouts and
+    ASCII PLY to trimesh, binary PLY with polygons of several sizes or extra list properties
+    to `_ply_binary_walk`)."""
 
 
 _WS = np.zeros(256, bool)
@@ -515,6 +518,17 @@ def _ply_fast(data: bytes) -> MeshData:
     if fmt not in ("binary_little_endian", "binary_big_endian"):
         raise _Unsupported
     order = "<" if fmt == "binary_little_endian" else ">"
+    try:
+        return _ply_binary_uniform(data, elements, at, order)
+    except _Unsupported:
+        # trimesh reads every list at its first record's length: polygons of several sizes were
+        # "PLY is unexpected length!", and a count that overran the file could pass as a triangle
+        return _ply_binary_walk(data, elements, at, order)
+
+
+def _ply_binary_uniform(data: bytes, elements: list, at: int, order: str) -> MeshData:
+    """A binary PLY whose faces all have the first face's corner count, with no other list property
+    (the common layout), over the whole file at once; `_Unsupported` for any other."""
     vertex = face = None
     for name, count, props in elements:
         lists = [i for i, p in enumerate(props) if p[0] == "list"]
@@ -559,6 +573,89 @@ def _ply_fast(data: bytes) -> MeshData:
             if name == "vertex":
                 vertex = np.frombuffer(data, rec, count, at)
             at += count * rec.itemsize
+    return _ply_mesh(vertex, face)
+
+
+def _ply_binary_walk(data: bytes, elements: list, at: int, order: str) -> MeshData:
+    """Any binary PLY layout: an element with list properties is walked record by record (each list's
+    length is its own count: polygons of several sizes, texture-coordinate lists, list elements before
+    the faces), the corners then gathered at once. A count below 3 or past the file's end is an error."""
+    import struct
+
+    vertex = face = None
+    for name, count, props in elements:
+        if not any(p[0] == "list" for p in props):
+            fields = [(p[1], _ply_type(p[0], order)) for p in props if len(p) == 2]
+            if len(fields) != len(props) or len({f[0] for f in fields}) != len(fields):
+                raise MeshFileError(f"cannot parse PLY mesh: bad properties of element {name!r}")
+            rec = np.dtype(fields) if fields else np.dtype([])
+            if at + count * rec.itemsize > len(data):
+                raise MeshFileError(f"cannot parse PLY mesh: the header declares {count} {name} records, the file ends first")
+            if name == "vertex":
+                vertex = np.frombuffer(data, rec, count, at)
+            at += count * rec.itemsize
+            continue
+        if name == "vertex":
+            raise MeshFileError("cannot parse PLY mesh: the vertex element has a list property")
+        # per property: (struct of the count, item size) for a list, (None, size) for a scalar
+        layout: list[tuple[struct.Struct | None, int]] = []
+        for p in props:
+            if p[0] == "list" and len(p) == 4:
+                layout.append((struct.Struct(order + _ply_type(p[1], order).char), _ply_type(p[2], order).itemsize))
+            elif p[0] != "list" and len(p) == 2:
+                layout.append((None, _ply_type(p[0], order).itemsize))
+            else:
+                raise MeshFileError(f"cannot parse PLY mesh: bad properties of element {name!r}")
+        indices = ("vertex_indices", "vertex_index")
+        target = next((i for i, p in enumerate(props) if name == "face" and p[0] == "list" and p[3] in indices), -1)
+        if name == "face" and target < 0:
+            raise MeshFileError("cannot parse PLY mesh: element 'face' has no vertex_indices list")
+        starts, corners = [], []
+        end = len(data)
+        for k in range(count):
+            for j, (counter, size) in enumerate(layout):
+                if counter is None:
+                    at += size
+                    continue
+                if at + counter.size > end:
+                    raise MeshFileError(f"cannot parse PLY mesh: the header declares {count} {name} records, the file ends at record {k}")
+                (c,) = counter.unpack_from(data, at)
+                at += counter.size
+                if j == target:
+                    if c < 3:
+                        raise MeshFileError(f"the mesh file has faces with fewer than 3 vertices (face {k} has {c})")
+                    starts.append(at)
+                    corners.append(c)
+                elif c < 0:
+                    raise MeshFileError(f"cannot parse PLY mesh: {name} record {k} has a list of {c} entries")
+                at += c * size
+            if at > end:
+                raise MeshFileError(f"cannot parse PLY mesh: the header declares {count} {name} records, the file ends at record {k}")
+        if name == "face":
+            face = _gathered_fans(data, np.asarray(starts, np.int64), np.asarray(corners, np.int64), _ply_type(props[target][2], order))
+    return _ply_mesh(vertex, face)
+
+
+def _gathered_fans(data: bytes, starts: np.ndarray, corners: np.ndarray, itype: np.dtype) -> np.ndarray:
+    """The fan triangles, in face order, of the polygons whose ``corners`` indices of type ``itype`` begin at
+    byte offsets ``starts`` of ``data``."""
+    if len(starts) == 0:
+        return np.zeros((0, 3), np.int64)
+    raw = np.frombuffer(data, np.uint8)
+    parts, keys = [], []
+    for c in np.unique(corners):
+        sel = np.flatnonzero(corners == c)
+        at = starts[sel][:, None] + np.arange(c) * itype.itemsize  # (faces, corners) byte offsets
+        idx = raw[at[..., None] + np.arange(itype.itemsize)].copy().view(itype)[..., 0].astype(np.int64)
+        fans = np.stack([np.repeat(idx[:, :1], c - 2, 1), idx[:, 1:-1], idx[:, 2:]], -1)  # (faces, c - 2, 3)
+        parts.append(fans.reshape(-1, 3))
+        keys.append((sel[:, None] * int(corners.max()) + np.arange(c - 2)).reshape(-1))
+    order = np.argsort(np.concatenate(keys), kind="stable")
+    return np.concatenate(parts)[order]
+
+
+def _ply_mesh(vertex, face) -> MeshData:
+    """The mesh of a binary PLY's vertex records and triangles."""
     names: tuple[str, ...] = (vertex.dtype.names or ()) if vertex is not None else ()
     if vertex is None or face is None or not all(a in names for a in "xyz"):
         raise MeshFileError("cannot parse PLY mesh: no vertex x, y, z or no face element")
