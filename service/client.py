@@ -51,6 +51,14 @@ def _raise_for(resp: httpx.Response) -> None:
         raise FarmError(resp.status_code, resp.text[:500]) from None
 
 
+def _seg(value: object) -> str:
+    """``value`` as one path segment: percent-encoded, dots too, so that an id such as ``../jobs/ID``
+    stays inside its route (``clfarm workers remove ../jobs/ID`` was DELETE /v1/jobs/ID: the job deleted)."""
+    from urllib.parse import quote
+
+    return quote(str(value), safe="").replace(".", "%2E")
+
+
 class FarmClient:
     def __init__(self, url: str, token: str | None = None, timeout: float = 60.0):
         headers = {"Authorization": f"Bearer {token}"} if token else {}
@@ -69,12 +77,18 @@ class FarmClient:
     def _json(self, method: str, url: str, **kw) -> Any:
         resp = self.http.request(method, url, **kw)
         _raise_for(resp)
-        return resp.json() if resp.content else None
+        if not resp.content:
+            return None
+        try:
+            return resp.json()
+        except ValueError:  # (a JSONDecodeError traceback in the CLI)
+            kind = resp.headers.get("content-type", "no content type")
+            raise FarmError(502, f"{self.url} answered {method} {resp.url.path} with {kind}, not JSON: is it a clfarm API?") from None
 
     # -- assets and jobs -----------------------------------------------------------------
     def upload_asset(self, data: bytes) -> str:
         sha = hashlib.sha256(data).hexdigest()
-        if self.http.head(f"/v1/assets/{sha}").status_code == 200:
+        if self.http.head(f"/v1/assets/{_seg(sha)}").status_code == 200:
             return sha
         return self._json("POST", "/v1/assets", params={"sha256": sha}, content=data, headers={"content-type": "application/octet-stream"})[
             "sha256"
@@ -100,7 +114,7 @@ class FarmClient:
             params["tiles_from"] = int(tiles_from)
         if tiles and tiles_limit is not None:
             params["tiles_limit"] = int(tiles_limit)
-        return self._json("GET", f"/v1/jobs/{job_id}", params=params)
+        return self._json("GET", f"/v1/jobs/{_seg(job_id)}", params=params)
 
     def jobs(self, status: str | None = None, limit: int = 50, cursor: int | None = None) -> dict:
         params: dict[str, Any] = {"limit": limit}
@@ -111,21 +125,21 @@ class FarmClient:
         return self._json("GET", "/v1/jobs", params=params)
 
     def cancel(self, job_id: str) -> dict:
-        return self._json("POST", f"/v1/jobs/{job_id}/cancel")
+        return self._json("POST", f"/v1/jobs/{_seg(job_id)}/cancel")
 
     def retry(self, job_id: str) -> dict:
-        return self._json("POST", f"/v1/jobs/{job_id}/retry")
+        return self._json("POST", f"/v1/jobs/{_seg(job_id)}/retry")
 
     def tile_log(self, job_id: str, tile: int) -> dict:
         """The failed attempts of a tile, each with what its worker logged (GET /v1/jobs/{id}/tiles/{n}/log)."""
-        return self._json("GET", f"/v1/jobs/{job_id}/tiles/{tile}/log")
+        return self._json("GET", f"/v1/jobs/{_seg(job_id)}/tiles/{_seg(tile)}/log")
 
     def refine(self, job_id: str, add_spp: int) -> dict:
         """Render a done job on by ``add_spp`` samples per pixel (the job, running again)."""
-        return self._json("POST", f"/v1/jobs/{job_id}/refine", json={"add_spp": add_spp})
+        return self._json("POST", f"/v1/jobs/{_seg(job_id)}/refine", json={"add_spp": add_spp})
 
     def delete(self, job_id: str) -> None:
-        self._json("DELETE", f"/v1/jobs/{job_id}")
+        self._json("DELETE", f"/v1/jobs/{_seg(job_id)}")
 
     def patch_job(self, job_id: str, priority: int | None = None, suspended: bool | None = None) -> dict:
         """Change a job's priority and/or suspend (True) or resume (False) it."""
@@ -134,7 +148,7 @@ class FarmClient:
             body["priority"] = priority
         if suspended is not None:
             body["suspended"] = suspended
-        return self._json("PATCH", f"/v1/jobs/{job_id}", json=body)
+        return self._json("PATCH", f"/v1/jobs/{_seg(job_id)}", json=body)
 
     def workers(self) -> list[dict]:
         return self._json("GET", "/v1/workers")
@@ -142,8 +156,8 @@ class FarmClient:
     def control_worker(self, worker_id: str, action: str) -> dict | None:
         """``drain``, ``disable``, ``enable`` (the worker as it is now) or ``remove`` (None)."""
         if action == "remove":
-            return self._json("DELETE", f"/v1/workers/{worker_id}")
-        return self._json("POST", f"/v1/workers/{worker_id}/{action}")
+            return self._json("DELETE", f"/v1/workers/{_seg(worker_id)}")
+        return self._json("POST", f"/v1/workers/{_seg(worker_id)}/{action}")
 
     def download(self, path: str, out: Path) -> int:
         """Stream a result to ``out`` atomically; returns its size."""
@@ -162,10 +176,10 @@ class FarmClient:
         return size
 
     def fetch_image(self, job_id: str, out: Path) -> int:
-        return self.download(f"/v1/jobs/{job_id}/image.exr", out)
+        return self.download(f"/v1/jobs/{_seg(job_id)}/image.exr", out)
 
     def fetch_preview(self, job_id: str, out: Path) -> int:
-        return self.download(f"/v1/jobs/{job_id}/preview.png", out)
+        return self.download(f"/v1/jobs/{_seg(job_id)}/preview.png", out)
 
     # -- a sequence's frames (a still is a one-frame job) ------------------------------------
     def frames(self, job_id: str, start: int | None = None, limit: int | None = None) -> dict:
@@ -175,23 +189,23 @@ class FarmClient:
             params["from"] = int(start)
         if limit is not None:
             params["limit"] = int(limit)
-        return self._json("GET", f"/v1/jobs/{job_id}/frames", params=params)
+        return self._json("GET", f"/v1/jobs/{_seg(job_id)}/frames", params=params)
 
     def frame(self, job_id: str, frame: int) -> dict:
-        return self._json("GET", f"/v1/jobs/{job_id}/frames/{int(frame)}")
+        return self._json("GET", f"/v1/jobs/{_seg(job_id)}/frames/{int(frame)}")
 
     def fetch_frame(self, job_id: str, frame: int, out: Path) -> int:
-        return self.download(f"/v1/jobs/{job_id}/frames/{int(frame)}/image.exr", out)
+        return self.download(f"/v1/jobs/{_seg(job_id)}/frames/{int(frame)}/image.exr", out)
 
     def fetch_frame_preview(self, job_id: str, frame: int, out: Path) -> int:
-        return self.download(f"/v1/jobs/{job_id}/frames/{int(frame)}/preview.png", out)
+        return self.download(f"/v1/jobs/{_seg(job_id)}/frames/{int(frame)}/preview.png", out)
 
     def retry_frame(self, job_id: str, frame: int) -> dict:
-        return self._json("POST", f"/v1/jobs/{job_id}/frames/{int(frame)}/retry")
+        return self._json("POST", f"/v1/jobs/{_seg(job_id)}/frames/{int(frame)}/retry")
 
     def fetch_photons(self, job_id: str, pass_index: int, out: Path) -> int:
         """A photon job's photon map of one pass (.npy of the photon dtype)."""
-        return self.download(f"/v1/jobs/{job_id}/photons/{pass_index}.npy", out)
+        return self.download(f"/v1/jobs/{_seg(job_id)}/photons/{_seg(pass_index)}.npy", out)
 
     # -- events ------------------------------------------------------------------------------
     def events(self, job_id: str, reconnect_for: float = 120.0, after: str | None = None) -> Iterator[tuple[str, dict]]:
@@ -254,7 +268,7 @@ class FarmClient:
         connection = contextlib.ExitStack()
         try:
             source = connection.enter_context(
-                connect_sse(self.http, "GET", f"/v1/jobs/{job_id}/events", headers=headers, timeout=httpx.Timeout(60.0, read=60.0))
+                connect_sse(self.http, "GET", f"/v1/jobs/{_seg(job_id)}/events", headers=headers, timeout=httpx.Timeout(60.0, read=60.0))
             )
             if source.response.status_code >= 400:
                 source.response.read()
