@@ -12,7 +12,7 @@ import os
 from functools import lru_cache
 from pathlib import Path
 
-from pydantic import Field, ValidationError
+from pydantic import Field, ValidationError, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from .scene.limits import Limits
@@ -191,6 +191,32 @@ class Settings(BaseSettings):
 
     # -- limits -------------------------------------------------------------------------
     limits: Limits = Field(default_factory=Limits)
+
+    @field_validator("url")
+    @classmethod
+    def _http_url(cls, value: str | None) -> str | None:
+        """An API URL the client can use (one that did not parse was a traceback at the first request)."""
+        if not value:
+            return value
+        from urllib.parse import urlsplit
+
+        try:
+            parts = urlsplit(value)
+            parts.port  # noqa: B018 (raises ValueError for a port that is no number or out of range)
+        except ValueError as e:
+            raise ValueError(f"{value!r} is not a URL: {e}") from None
+        if parts.scheme not in ("http", "https") or not parts.hostname:
+            raise ValueError(f"{value!r} is not an http:// or https:// URL with a host")
+        return value
+
+    @field_validator("token", "worker_token")
+    @classmethod
+    def _header_safe(cls, value: str | None) -> str | None:
+        """A token goes in an Authorization header: printable ASCII with no spaces (another was a
+        UnicodeEncodeError traceback at the first request, or a header split at a newline)."""
+        if value and not all(0x21 <= ord(c) <= 0x7E for c in value):
+            raise ValueError("must be printable ASCII with no spaces or control characters (it is sent in an HTTP header)")
+        return value
 
     def __init__(self, **values):
         super().__init__(**values)
