@@ -581,8 +581,10 @@ def refine(
     spp: str = typer.Option(..., "--spp", help="+N: add N samples per pixel; N: refine to N in all"),
 ):
     """Render a done job on to more samples per pixel; only the new samples are rendered (service/refine.py)."""
+    import re
+
     text = spp.strip()
-    if not text.lstrip("+").isdigit():
+    if not re.fullmatch(r"\+?[0-9]+", text):  # (str.isdigit took "++4" and "²", and int() then raised)
         console.print(f"[red]--spp: must be +N (samples to add) or N (the new spp), not {spp!r}[/]", highlight=False)
         raise typer.Exit(2)
     with _client(_settings(ctx)) as client:
