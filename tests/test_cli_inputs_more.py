@@ -1,0 +1,86 @@
+"""CLI inputs rounds 1-4 did not try (round 5): ids that are not one path segment, settings that
+no HTTP request can carry, spp texts that look like numbers, a URL that is no clfarm API. Each is
+exit 2 (or 3: no farm there) naming what is wrong, never a traceback, and never another request."""
+
+from __future__ import annotations
+
+import http.server
+import threading
+
+import pytest
+from farm_fixtures import api_farm, tiny_scene  # noqa: F401
+from inprocess_cli import clfarm_in_process
+
+
+def said(result) -> str:
+    return " ".join(result.output.split())
+
+
+def test_an_id_with_dot_segments_stays_in_its_route(api_farm):
+    """`clfarm workers remove ../jobs/ID` was DELETE /v1/workers/../jobs/ID, which the client
+    normalised to DELETE /v1/jobs/ID: the job was deleted. `clfarm status ../..` was GET / (the
+    dashboard's HTML) and a JSONDecodeError traceback."""
+    jid = api_farm.client.submit(tiny_scene(name="kept"))["id"]
+    env = {"CLFARM_URL": api_farm.url}
+    removed = clfarm_in_process("workers", "remove", f"../jobs/{jid}", env=env)
+    assert removed.exit_code == 2 and "not found" in said(removed).lower(), said(removed)
+    assert api_farm.client.job(jid, tiles=False)["state"] == "queued"
+    for bad in ("../..", "..", "a/b", f"{jid}/../{jid}"):
+        r = clfarm_in_process("status", bad, env=env)
+        assert r.exit_code == 2, (bad, said(r))
+    api_farm.client.delete(jid)
+
+
+@pytest.fixture
+def not_an_api():
+    """An HTTP server that answers every GET 200 with an HTML page (a URL that is no clfarm API)."""
+
+    class Page(http.server.BaseHTTPRequestHandler):
+        def do_GET(self):  # noqa: N802 (http.server's name)
+            body = b"<html><body>hello</body></html>"
+            self.send_response(200)
+            self.send_header("Content-Type", "text/html")
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def log_message(self, *args):
+            pass
+
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Page)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    yield f"http://127.0.0.1:{server.server_address[1]}"
+    server.shutdown()
+    server.server_close()
+
+
+def test_a_url_that_answers_with_no_json_is_named_not_a_traceback(not_an_api):
+    r = clfarm_in_process("status", "abcdef", env={"CLFARM_URL": not_an_api})
+    assert r.exit_code == 3, said(r)
+    assert "text/html, not JSON: is it a clfarm API?" in said(r), said(r)
+
+
+@pytest.mark.parametrize(
+    "env, message",
+    [
+        ({"CLFARM_URL": "http://[::1"}, "CLFARM_URL: Value error, 'http://[::1' is not a URL"),
+        ({"CLFARM_URL": "http://farm:99999"}, "CLFARM_URL: Value error, 'http://farm:99999' is not a URL: Port out of range"),
+        ({"CLFARM_URL": "farm:8000"}, "is not an http:// or https:// URL with a host"),
+        ({"CLFARM_URL": "http://127.0.0.1:8000", "CLFARM_TOKEN": "caf\u00e9"}, "CLFARM_TOKEN: Value error, must be printable ASCII"),
+        ({"CLFARM_URL": "http://127.0.0.1:8000", "CLFARM_TOKEN": "a b"}, "CLFARM_TOKEN: Value error, must be printable ASCII"),
+    ],
+)
+def test_a_url_or_token_no_request_can_carry_is_exit_2_naming_the_variable(env, message):
+    """An unparsable CLFARM_URL (InvalidURL) or a token with a non-ASCII letter (UnicodeEncodeError in
+    the header) was a traceback at the first request."""
+    r = clfarm_in_process("status", "abcdef", env=env)
+    assert r.exit_code == 2, said(r)
+    assert message in said(r), said(r)
+
+
+@pytest.mark.parametrize("spp", ["++4", "+\u00b2", "\u00b2", "4.0"])
+def test_refine_spp_that_only_looks_like_a_number_is_exit_2_naming_it(spp):
+    """str.isdigit took "++4" (after lstrip) and "²", then int() raised: a ValueError traceback."""
+    r = clfarm_in_process("refine", "abcdef", "--spp", spp, env={"CLFARM_URL": "http://127.0.0.1:9"})
+    assert r.exit_code == 2, said(r)
+    assert f"--spp: must be +N (samples to add) or N (the new spp), not {spp!r}" in said(r), said(r)
