@@ -19,6 +19,19 @@ import numpy as np
 from .atomicfile import atomic_path
 
 
+def _write_error(path: Path, reason: str) -> OSError:
+    """The error of a failed write: OpenImageIO's reason (the job's failure read "cannot write <path>: "
+    with none, as the image object's error was read after close() had cleared it) and the free space
+    of the disk, the usual cause."""
+    import shutil
+
+    try:
+        free = f"; {shutil.disk_usage(path.parent).free} bytes free on its disk"
+    except OSError:
+        free = ""
+    return OSError(f"cannot write {path}: {reason or 'OpenImageIO gave no reason'}{free}")
+
+
 def write_image(path: str | os.PathLike, spec, pixels: np.ndarray) -> None:
     """Write `pixels` with the OpenImageIO ImageSpec `spec`, atomically."""
     import OpenImageIO as oiio
@@ -27,11 +40,12 @@ def write_image(path: str | os.PathLike, spec, pixels: np.ndarray) -> None:
     with atomic_path(path, suffix=path.suffix) as tmp:
         out = oiio.ImageOutput.create(str(tmp))
         if out is None or not out.open(str(tmp), spec):
-            raise OSError(f"cannot write {path}: {oiio.geterror()}")
+            raise _write_error(path, (out.geterror() if out is not None else "") or oiio.geterror())
         ok = out.write_image(pixels)
+        reason = out.geterror()  # (close() clears it: read first)
         out.close()
         if not ok:
-            raise OSError(f"cannot write {path}: {oiio.geterror()}")
+            raise _write_error(path, reason or oiio.geterror())
 
 
 def write_images(path: str | os.PathLike, parts: list[tuple[Any, np.ndarray]]) -> None:
@@ -42,15 +56,16 @@ def write_images(path: str | os.PathLike, parts: list[tuple[Any, np.ndarray]]) -
     with atomic_path(path, suffix=path.suffix) as tmp:
         out = oiio.ImageOutput.create(str(tmp))
         if out is None or not out.open(str(tmp), [spec for spec, _ in parts]):
-            raise OSError(f"cannot write {path}: {oiio.geterror()}")
+            raise _write_error(path, (out.geterror() if out is not None else "") or oiio.geterror())
         ok = True
         for k, (spec, pixels) in enumerate(parts):
             if k > 0:
                 ok = ok and out.open(str(tmp), spec, "AppendSubimage")
             ok = ok and out.write_image(pixels)
+        reason = out.geterror()  # (close() clears it: read first)
         out.close()
         if not ok:
-            raise OSError(f"cannot write {path}: {oiio.geterror()}")
+            raise _write_error(path, reason or oiio.geterror())
 
 
 def image_bytes(write: Callable[[str], None], suffix: str) -> bytes:
