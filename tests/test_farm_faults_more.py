@@ -62,7 +62,6 @@ def test_redis_lost_while_the_final_frame_is_assembled_does_not_fail_the_job(pro
     assert_same_image(tmp_path / "out.exr", render_in_process(scene))
 
 
-
 @pytest.mark.parametrize("script", ["complete_batch", "finish"])
 def test_kill_9_of_the_api_mid_upload_or_mid_assembly_loses_nothing(proxied, tmp_path, script):
     """The API killed at the exact moment it sends a tile batch's completion (the tiles stored, not yet
@@ -82,6 +81,7 @@ def test_kill_9_of_the_api_mid_upload_or_mid_assembly_loses_nothing(proxied, tmp
     assert all(t["state"] == "done" and t["attempts"] == 1 for t in job["tiles"]), job["tiles"]
     farm.client.fetch_image(jid, tmp_path / "out.exr")
     assert_same_image(tmp_path / "out.exr", render_in_process(scene))
+
 
 def _limit_file_size(pid: int, soft: str) -> None:
     """RLIMIT_FSIZE of a running process (its soft limit only, so it can be lifted again): past it
@@ -165,3 +165,29 @@ def wait_rendering(farm: TestFarm, job_id: str, worker: str) -> dict:
         60,
     )
     return next(t for t in tiles if t["state"] == "rendering" and (t["progress"] or 0) > 0 and t["worker"] == worker)
+
+
+@pytest.mark.skipif(shutil.which("prlimit") is None, reason="needs util-linux's prlimit")
+def test_a_frame_that_cannot_be_written_fails_naming_why_and_retry_assembles_it(farm_factory, tmp_path):
+    """The disk filling before the final frame: the job failed with "cannot write <path>: " (OpenImageIO's
+    reason was read after close() had cleared it), and `retry` of that job, every tile done, left it
+    queued for ever (nothing to enqueue, nothing to complete). Now the failure names the reason and the
+    free space, and retry assembles the frame from the stored tiles."""
+    farm = farm_factory(workers=1, lease=1.0)
+    farm.wait_workers(1)
+    scene = tiny_scene(width=64, height=64, tile=8, spp=2, seed=15)
+    jid = farm.client.submit(scene)["id"]
+    _limit_file_size(farm.api.pid, "20000")  # tiles (~4 KB) fit, the frame (~60 KB) does not
+    try:
+        job = farm.wait_job(jid, timeout=60)
+    finally:
+        _limit_file_size(farm.api.pid, "unlimited")
+    assert job["state"] == "failed" and job["counts"]["done"] == 64, job
+    assert "Failed OpenEXR write" in job["error"] and "bytes free on its disk" in job["error"], job["error"]
+    assert str(farm.data) not in job["error"]  # (the server's paths stay out of what clients read)
+    assert farm.client.retry(jid)["state"] in ("assembling", "done")
+    job = farm.wait_job(jid, timeout=30)
+    assert job["state"] == "done", job
+    assert all(t["attempts"] == 1 for t in job["tiles"]), "a tile was rendered again"
+    farm.client.fetch_image(jid, tmp_path / "out.exr")
+    assert_same_image(tmp_path / "out.exr", render_in_process(scene))

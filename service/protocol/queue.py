@@ -251,12 +251,15 @@ class Queue(
         return self.scripts.cancel(args=[self.prefix, job_id])
 
     def retry(self, job_id: str) -> tuple[str, int]:
-        """('ok', tiles requeued), or ('missing' | the state that cannot be retried, 0). The first
-        ``enqueue_chunk`` tiles are enqueued now, the rest by `enqueue_more` (see `Enqueueing`)."""
-        status, n = self.scripts.retry(args=[self.prefix, job_id, self.enqueue_chunk])
+        """('ok', tiles requeued), ('finalize', 0) for a job with every task done (it failed at its
+        assembly: the caller must assemble it, as after `complete`'s 'finalize'), or ('missing' | the
+        state that cannot be retried, 0). The first ``enqueue_chunk`` tiles are enqueued now, the rest
+        by `enqueue_more` (see `Enqueueing`)."""
+        args = [self.prefix, job_id, self.enqueue_chunk, self.lease_ms]
+        status, n = self.scripts.retry(args=args)
         if status == "cleaning":  # cancelled or failed a moment ago: its clean-up ends first, a chunk a script
             self.clean_up_all(job_id)
-            status, n = self.scripts.retry(args=[self.prefix, job_id, self.enqueue_chunk])
+            status, n = self.scripts.retry(args=args)
         return status, int(n)
 
     def delete(self, job_id: str) -> str:

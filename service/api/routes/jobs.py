@@ -191,6 +191,9 @@ def retry_job(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User 
     status, _ = farm.queue.retry(job_id)
     if status == "missing":
         raise ApiError(404, f"job {job_id} not found")
+    if status == "finalize":  # every tile done (its assembly had failed): it assembles again, here
+        farm.assembler.finalize_soon(job_id)
+        return _job_or_404(farm, job_id, tiles=False)
     if status != "ok":
         raise ApiError(409, f"job {job_id} is {status}; only failed or cancelled jobs can be retried")
     farm.queue.own(job_id)  # queued again: it counts against its client's limit

@@ -1,6 +1,8 @@
--- ARGV: P, jid, chunk (tiles enqueued now; see enqueue_chunk).
-local jid, chunk = ARGV[2], tonumber(ARGV[3])
+-- ARGV: P, jid, chunk (tiles enqueued now; see enqueue_chunk), ttl_ms (the assembly guard's, for a job
+-- whose every task is done: it failed at its assembly, and assembles again: {'finalize', '0'}).
+local jid, chunk, ttl = ARGV[2], tonumber(ARGV[3]), ARGV[4]
 if not (count_arg(chunk) and chunk >= 1) then return redis.error_reply('retry: chunk must be a whole number >= 1') end
+if not count_arg(ttl) then return redis.error_reply('retry: bad ttl') end
 local jk = jkey(jid)
 local state = redis.call('HGET', jk, 'state')
 if not state then return {'missing', '0'} end
@@ -32,6 +34,19 @@ for _, kind in ipairs(KINDS) do
       end
     end
   end
+end
+-- Nothing left to render (the frame failed to assemble: a full disk, say): the job assembles again, as
+-- the completion of its last task had it do (lua/task_completion.lua); it stayed queued for ever before.
+local finished = true
+for _, k in ipairs(KINDS) do
+  if tonumber(redis.call('HGET', jk, cfield(k, 'done')) or '0') < total_of(jid, k) then finished = false end
+end
+if finished then
+  stop_enqueue(jid)
+  emit(jid, 'retry', {tiles = 0})
+  set_state(jid, 'assembling')
+  if redis.call('SET', jk .. ':finalize', 'assembling', 'NX', 'PX', ttl) then return {'finalize', '0'} end
+  return {'ok', '0'}  -- (a guard left: recover_assembly hands the job on when it lapses)
 end
 ring()
 emit(jid, 'retry', {tiles = count})
