@@ -40,7 +40,7 @@ class RedisProxy:
             self._pattern, self._left, self._after, self._on_cut = pattern, times, after, on_cut
 
     def _should_cut(self, chunk: bytes) -> str:
-        """"" (forward it), "before" (drop it and the connection) or "after" (forward it, drop the reply)."""
+        """ "" (forward it), "before" (drop it and the connection) or "after" (forward it, drop the reply)."""
         with self._lock:
             if self._left > 0 and self._pattern in chunk:
                 self._left -= 1
