@@ -74,6 +74,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/ProblemDetails'
           description: Service Unavailable
+        '507':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemDetails'
+          description: Insufficient Storage
       requestBody:
         required: true
         content:
@@ -285,6 +291,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/ProblemDetails'
           description: Service Unavailable
+        '507':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemDetails'
+          description: Insufficient Storage
       requestBody:
         required: true
         description: the scene to render (see the Scene schema; meshes are named by asset sha256), or an import request naming
@@ -1084,6 +1096,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/ProblemDetails'
           description: Service Unavailable
+        '507':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemDetails'
+          description: Insufficient Storage
       requestBody:
         required: true
         content:
@@ -1186,6 +1204,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/ProblemDetails'
           description: Service Unavailable
+        '507':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemDetails'
+          description: Insufficient Storage
       requestBody:
         required: true
         content:
@@ -1680,6 +1704,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/ProblemDetails'
           description: Service Unavailable
+        '507':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemDetails'
+          description: Insufficient Storage
       requestBody:
         required: true
         content:
@@ -1805,6 +1835,18 @@ paths:
               schema:
                 $ref: '#/components/schemas/ProblemDetails'
           description: Unprocessable Entity
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemDetails'
+          description: Service Unavailable
+        '507':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemDetails'
+          description: Insufficient Storage
       requestBody:
         required: true
         content:

@@ -40,7 +40,7 @@ _BODY = {
     response_model=AssetInfo,
     dependencies=[Depends(require_client)],
     openapi_extra=_BODY,
-    responses={200: {"model": AssetInfo, "description": "already stored"}, **error_responses(401, 411, 413, 422, 503)},
+    responses={200: {"model": AssetInfo, "description": "already stored"}, **error_responses(401, 411, 413, 422, 503, 507)},
 )
 async def upload_asset(
     request: Request,

@@ -79,7 +79,7 @@ def _job_or_404(farm: Farm, job_id: str, tiles: bool = True, user: User | None =
     openapi_extra=_SCENE_BODY,
     responses={
         200: {"model": SubmitResult, "description": "the client token, or the render cache (`cached: true`), named a job submitted before"},
-        **error_responses(401, 409, 413, 422, 429, 503),
+        **error_responses(401, 409, 413, 422, 429, 503, 507),
     },
 )
 async def submit_job(

@@ -67,7 +67,7 @@ def _check_pass(integ, job_id: str, pass_index: int, chunk: int | None = None) -
     response_model=UploadOutcome,
     dependencies=[Depends(require_worker)],
     openapi_extra={"requestBody": {"required": True, **NPY}},
-    responses=error_responses(401, 403, 404, 409, 410, 413, 422, 503),
+    responses=error_responses(401, 403, 404, 409, 410, 413, 422, 503, 507),
 )
 async def put_photons(
     request: Request,

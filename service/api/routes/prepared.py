@@ -31,7 +31,7 @@ def _store(farm: Farm) -> PreparedStore:
     openapi_extra={
         "requestBody": {"required": True, "content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}}
     },
-    responses=error_responses(401, 413, 422),
+    responses=error_responses(401, 413, 422, 503, 507),
 )
 async def put_prepared(request: Request, key: str = KeyPath, farm: Farm = Depends(get_farm)) -> None:
     limit = min(farm.settings.max_prepared_bytes, farm.settings.prepared_cache_bytes)

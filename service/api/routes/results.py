@@ -128,7 +128,7 @@ def get_tile(job_id: str = JobPath, tile: int = TilePath, farm: Farm = Depends(g
     response_model=UploadOutcome,
     dependencies=[Depends(require_worker)],
     openapi_extra={"requestBody": {"required": True, **EXR}},
-    responses=error_responses(401, 404, 409, 410, 413, 422, 503),
+    responses=error_responses(401, 404, 409, 410, 413, 422, 503, 507),
 )
 async def put_tile(
     request: Request,
@@ -159,7 +159,7 @@ def _int_list(name: str, raw: str) -> list[int]:
     response_model=BatchUploadOutcome,
     dependencies=[Depends(require_worker)],
     openapi_extra={"requestBody": {"required": True, "content": {"application/octet-stream": {"schema": BINARY}}}},
-    responses=error_responses(401, 413, 422, 503),
+    responses=error_responses(401, 413, 422, 503, 507),
 )
 async def put_tile_batch(
     request: Request,
