@@ -62,6 +62,25 @@ def test_redis_lost_while_the_final_frame_is_assembled_does_not_fail_the_job(pro
     assert_same_image(tmp_path / "out.exr", render_in_process(scene))
 
 
+def test_an_assembly_that_keeps_failing_on_a_redis_error_fails_the_job_naming_it(proxied):
+    """The other side of the test above: a Redis error on every try, with Redis answering in between
+    (the recovery loop hands the job on only then), is no outage; after TRANSIENT_TRIES tries the job
+    fails with the error rather than stay assembling for ever."""
+    from service.api.assembly import TRANSIENT_TRIES
+
+    farm, proxy = proxied
+    before = proxy.cuts
+    proxy.cut(script_sha("finish"), times=3 * TRANSIENT_TRIES + 3)  # more than the tries need
+    try:
+        jid = farm.client.submit(tiny_scene(width=16, height=16, spp=2, seed=16))["id"]
+        job = farm.wait_job(jid, timeout=60)
+    finally:
+        proxy.cut(b"", 0)
+    assert proxy.cuts - before == 3 * TRANSIENT_TRIES  # each try: redis-py's first and its two retries
+    assert job["state"] == "failed", job
+    assert f"assembling the frame failed {TRANSIENT_TRIES} times on a Redis error" in job["error"], job["error"]
+
+
 @pytest.mark.parametrize("script", ["complete_batch", "finish"])
 def test_kill_9_of_the_api_mid_upload_or_mid_assembly_loses_nothing(proxied, tmp_path, script):
     """The API killed at the exact moment it sends a tile batch's completion (the tiles stored, not yet

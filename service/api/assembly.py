@@ -51,6 +51,10 @@ TRANSIENT_REDIS_ERRORS = (redis.ConnectionError, redis.TimeoutError, redis.excep
 """Errors that say Redis is unreachable for now, not that the job cannot be assembled (BusyLoadingError,
 Redis loading its AOF after a restart, is a ConnectionError)."""
 
+TRANSIENT_TRIES = 5
+"""Assemblies of one job in a row that a Redis error may cut short before the job fails with it (each
+try after the first needs Redis answering the recovery loop: one that keeps failing is no outage)."""
+
 
 class Assembler(FrameAssembly):
     def __init__(self, queue: Queue, storage: Storage, settings: Settings, previews: int = 8):
@@ -65,6 +69,7 @@ class Assembler(FrameAssembly):
         self._preview_lock = threading.Lock()  # one preview build at a time: accumulators are not thread-safe
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="assemble")
         self._redact = Redactor(storage.root)
+        self._interrupted: dict[str, int] = {}  # job -> assemblies in a row cut short by a Redis error
 
     # -- scenes -------------------------------------------------------------------------
     def scene(self, job_id: str) -> Scene | None:
@@ -113,16 +118,26 @@ class Assembler(FrameAssembly):
     def _finalize_logged(self, job_id: str) -> None:
         try:
             self.finalize(job_id)
+            self._interrupted.pop(job_id, None)
         except TRANSIENT_REDIS_ERRORS as e:
             # Redis went away (killed, restarting, loading its AOF, failing over) mid-assembly: nothing
-            # is wrong with the job. Its guard lapses after a lease and `recover` assembles it again.
-            log.warning("assembling job %s was interrupted by Redis (%s): it is assembled again once Redis is back", job_id, e)
+            # is wrong with the job. Its guard lapses after a lease and `recover` assembles it again
+            # (which it can only do with Redis answering), unless that keeps failing the same way.
+            times = self._interrupted[job_id] = self._interrupted.get(job_id, 0) + 1
+            if times < TRANSIENT_TRIES:
+                log.warning("assembling job %s was interrupted by Redis (%s): it is assembled again once Redis is back", job_id, e)
+                return
+            self._abort(job_id, f"assembling the frame failed {times} times on a Redis error: {e}")
         except Exception as e:  # a failed assembly fails the job, with the reason
             log.exception("assembling job %s failed", job_id)
-            try:
-                self.queue.abort_assembly(job_id, f"assembling the frame failed: {self._redact(str(e))}")
-            except Exception:
-                log.exception("could not record the failure of job %s (its guard will lapse and it will be retried)", job_id)
+            self._abort(job_id, f"assembling the frame failed: {e}")
+
+    def _abort(self, job_id: str, message: str) -> None:
+        self._interrupted.pop(job_id, None)
+        try:
+            self.queue.abort_assembly(job_id, self._redact(message))
+        except Exception:
+            log.exception("could not record the failure of job %s (its guard will lapse and it will be retried)", job_id)
 
     def finalize(self, job_id: str) -> None:
         began = time.perf_counter()
