@@ -736,7 +736,20 @@ def serve(
     if not settings.redis_url:
         console.print("[red]clfarm serve needs a Redis[/]: set CLFARM_REDIS_URL (or run `clfarm up`)")
         raise typer.Exit(EXIT_UNREACHABLE) from None
+    _storage_or_exit(settings.data)
     serve_api(settings, fd)
+
+
+def _storage_or_exit(data: Path) -> None:
+    """The storage directory made (the API makes it too: a path that cannot be one was a traceback in
+    uvicorn's start-up, exit 3), or exit 2 naming CLFARM_DATA."""
+    from .storage import Storage
+
+    try:
+        Storage(data).ensure()
+    except OSError as e:
+        console.print(f"[red]CLFARM_DATA / --data {data}: cannot be the storage directory[/]: {e}", highlight=False)
+        raise typer.Exit(EXIT_BAD_INPUT) from None
 
 
 @app.command()

@@ -5,6 +5,7 @@ exit 2 (or 3: no farm there) naming what is wrong, never a traceback, and never 
 from __future__ import annotations
 
 import http.server
+import os
 import threading
 
 import pytest
@@ -84,3 +85,18 @@ def test_refine_spp_that_only_looks_like_a_number_is_exit_2_naming_it(spp):
     r = clfarm_in_process("refine", "abcdef", "--spp", spp, env={"CLFARM_URL": "http://127.0.0.1:9"})
     assert r.exit_code == 2, said(r)
     assert f"--spp: must be +N (samples to add) or N (the new spp), not {spp!r}" in said(r), said(r)
+
+
+def test_serve_on_a_storage_path_that_cannot_be_a_directory_is_exit_2_naming_it(tmp_path):
+    """`clfarm serve` with CLFARM_DATA under a file (or in /proc) was a NotADirectoryError traceback in
+    uvicorn's start-up and exit 3; now exit 2 naming the setting, before anything listens."""
+    a_file = tmp_path / "a-file"
+    a_file.write_text("not a folder")
+    umask = os.umask(0o022)
+    try:
+        r = clfarm_in_process("serve", "--port", "0", env={"CLFARM_REDIS_URL": "redis://127.0.0.1:9", "CLFARM_DATA": str(a_file / "data")})
+    finally:
+        os.umask(umask)  # (serve sets the process's umask: this process is the test run's)
+    assert r.exit_code == 2, said(r)
+    assert "CLFARM_DATA / --data" in said(r) and "cannot be the storage directory" in said(r), said(r)
+    assert "Not a directory" in said(r), said(r)
