@@ -50,6 +50,7 @@ from .head_requests import HeadAsGet
 from .http_caching import ConditionalGet
 from .http_metrics import HttpMetrics
 from .problem_details import document_problems, problem_response
+from .range_requests import IgnoreBadRanges
 from .redaction import Redactor
 from .redis_outage import RedisOutage
 from .request_body import BodyIdleTimeout
@@ -252,6 +253,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # HTTP conventions and observability (added last = outermost): 304s, HEAD, the access log and latency.
     app.state.http_metrics = HttpMetrics()
     app.add_middleware(ConditionalGet)
+    app.add_middleware(IgnoreBadRanges)
     app.add_middleware(HeadAsGet)
     app.add_middleware(AccessLog, metrics=app.state.http_metrics, enabled=settings.access_log)
     for module in (assets, jobs, refine, results, frames, photons, prepared, events, workers, health, metrics, me, tile_logs):

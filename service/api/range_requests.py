@@ -1,0 +1,52 @@
+"""``Range`` headers the file downloads cannot honour are ignored: the whole file, 200.
+
+Downloads (the frame, previews, tiles, assets, photon maps) are Starlette file responses, which
+honour ``Range: bytes=...`` (206, or 416 when no range starts inside the file). A Range they cannot
+parse (``bytes=5-2``, ``bytes=abc``, another unit such as ``items=0-1``, over 100 ranges) was a 400 in plain text,
+outside the farm's problem-details errors; RFC 9110 (section 14.2) has the server ignore such a
+field (it MUST for a unit it does not know). `IgnoreBadRanges` takes it out of the request before
+the app sees it, so the answer is the file, whole.
+"""
+
+from __future__ import annotations
+
+import re
+
+from starlette.types import ASGIApp, Receive, Scope, Send
+
+MAX_RANGES = 100
+"""Ranges one request may ask for (Starlette's ``FileResponse.max_ranges``: more was a 400)."""
+_RANGE = re.compile(r"\s*(\d+-\d*|-\d+)\s*")  # first-last, first- or -suffix (RFC 9110 int-range, suffix-range)
+
+
+def valid_byte_ranges(value: str) -> bool:
+    """Whether ``value`` is ``bytes=`` and a list of ranges, each whose last (if any) is not before its first."""
+    unit, eq, ranges = value.partition("=")
+    if not eq or unit.strip().lower() != "bytes":
+        return False
+    parts = ranges.split(",")
+    if len(parts) > MAX_RANGES:
+        return False
+    for part in parts:
+        m = _RANGE.fullmatch(part)
+        if m is None:
+            return False
+        first, _, last = m.group(1).partition("-")
+        if first and last and int(last) < int(first):
+            return False
+    return True
+
+
+class IgnoreBadRanges:
+    """ASGI middleware: a GET or HEAD whose Range header is not valid byte ranges goes on without it."""
+
+    def __init__(self, app: ASGIApp):
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http" and scope["method"] in ("GET", "HEAD"):
+            headers = scope["headers"]
+            kept = [(k, v) for k, v in headers if k != b"range" or valid_byte_ranges(v.decode("latin-1"))]
+            if len(kept) != len(headers):
+                scope = {**scope, "headers": kept}
+        await self.app(scope, receive, send)
