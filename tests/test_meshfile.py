@@ -161,35 +161,44 @@ _STRUCT = {"uchar": "B", "ushort": "H", "int": "i", "uint": "I", "float": "f"}
 
 
 def walked_ply(order: str, faces: list[dict], props: list[tuple], before: list[tuple] = (), v=None) -> bytes:
-    """A binary PLY written record by record: ``props`` are the face element's properties in order,
-    ``("list", count type, item type, name)`` or ``(type, name)``; each face is {name: value}, a list's
-    count written as given by ``"#" + name`` when present (a count that lies). ``before``: elements
-    ``(name, props, records)`` between the vertices and the faces."""
+    """A PLY written record by record, binary (``order`` "le" or "be") or ``"ascii"`` (a record a line):
+    ``props`` are the face element's properties in order, ``("list", count type, item type, name)`` or
+    ``(type, name)``; each face is {name: value}, a list's count written as given by ``"#" + name`` when
+    present (a count that lies). ``before``: elements ``(name, props, records)`` between the vertices and
+    the faces."""
     import struct
 
     e = "<" if order == "le" else ">"
+    fmt = "ascii" if order == "ascii" else f"binary_{'little' if order == 'le' else 'big'}_endian"
     v = grid(4)[0] if v is None else v
-    head = ["ply", f"format binary_{'little' if order == 'le' else 'big'}_endian 1.0", f"element vertex {len(v)}"]
-    head += [f"property float {a}" for a in "xyz"]
-    body = b"".join(struct.pack(e + "fff", *p) for p in v)
+    head = ["ply", f"format {fmt} 1.0", f"element vertex {len(v)}"] + [f"property float {a}" for a in "xyz"]
+    if order == "ascii":
+        lines = [" ".join(f"{x:.7g}" for x in p) for p in v]
+    else:
+        body = b"".join(struct.pack(e + "fff", *p) for p in v)
 
     def element(name, props, records):
         nonlocal body
         head.append(f"element {name} {len(records)}")
         head.extend("property " + " ".join(p) for p in props)
         for r in records:
+            words: list = []
             for p in props:
                 if p[0] == "list":
-                    items = r[p[3]]
-                    body += struct.pack(e + _STRUCT[p[1]], r.get("#" + p[3], len(items)))
-                    body += b"".join(struct.pack(e + _STRUCT[p[2]], x) for x in items)
+                    words.append((p[1], r.get("#" + p[3], len(r[p[3]]))))
+                    words.extend((p[2], x) for x in r[p[3]])
                 else:
-                    body += struct.pack(e + _STRUCT[p[0]], r[p[1]])
+                    words.append((p[0], r[p[1]]))
+            if order == "ascii":
+                lines.append(" ".join(str(x) for _, x in words))
+            else:
+                body += b"".join(struct.pack(e + _STRUCT[t], x) for t, x in words)
 
     for name, eprops, records in before:
         element(name, eprops, records)
     element("face", props, faces)
-    return ("\n".join([*head, "end_header"]) + "\n").encode() + body
+    text = ("\n".join([*head, "end_header"]) + "\n").encode()
+    return text + ("\n".join(lines) + "\n").encode() if order == "ascii" else text + body
 
 
 def fans(polygons) -> np.ndarray:
@@ -197,14 +206,15 @@ def fans(polygons) -> np.ndarray:
     return np.array([(p[0], p[i], p[i + 1]) for p in polygons for i in range(1, len(p) - 1)], np.int64)
 
 
-@pytest.mark.parametrize("order", ["le", "be"])
+@pytest.mark.parametrize("order", ["le", "be", "ascii"])
 @pytest.mark.parametrize("count_type", ["uchar", "ushort", "int"])
 @pytest.mark.parametrize("index_type", ["int", "uint", "ushort"])
 @pytest.mark.parametrize("name", ["vertex_indices", "vertex_index"])
-def test_binary_ply_with_polygons_of_several_sizes_and_extra_lists_reads_every_face(order, count_type, index_type, name):
+def test_ply_with_polygons_of_several_sizes_and_extra_lists_reads_every_face(order, count_type, index_type, name):
     """trimesh reads a binary PLY's lists at the first record's length: triangles and quads mixed (as
     Blender writes them) were refused as "PLY is unexpected length!", and so was any extra list (texture
-    coordinates per face, a list element before the faces). Now each record is read at its own length."""
+    coordinates per face, a list element before the faces); an ASCII one with a texture-coordinate list
+    before the corners was a numpy broadcast error. Now each record is read at its own length."""
     polys = [[0, 1, 2], [2, 3, 4, 5], [5, 6, 7], [8, 9, 10, 11, 12], [3, 4, 5, 6]]
     index = ("list", count_type, index_type, name)
     layouts = {
@@ -223,7 +233,7 @@ def test_binary_ply_with_polygons_of_several_sizes_and_extra_lists_reads_every_f
         np.testing.assert_allclose(mesh.vertices, grid(4)[0], atol=1e-6, err_msg=layout)
 
 
-@pytest.mark.parametrize("order", ["le", "be"])
+@pytest.mark.parametrize("order", ["le", "be", "ascii"])
 @pytest.mark.parametrize("count_type", ["uchar", "ushort", "int"])
 @pytest.mark.parametrize(
     "faces, message",
@@ -237,15 +247,21 @@ def test_binary_ply_with_polygons_of_several_sizes_and_extra_lists_reads_every_f
         ([[0, 1, 2], [2, 3, 4, 5], [0, 1, 2, "#9"]], "the file ends"),
     ],
 )
-def test_binary_ply_faces_whose_counts_lie_are_refused_naming_why(order, count_type, faces, message):
+@pytest.mark.parametrize("group", [False, True])
+def test_ply_faces_whose_counts_lie_are_refused_naming_why(order, count_type, faces, message, group):
+    """trimesh dropped an ASCII face of fewer than 3 corners without a word and, with a list element
+    before the faces (``group``: where the line check cannot run), read a face claiming 255 corners as
+    a triangle. (Without one, an ASCII line that gives fewer corners than it claims is named as such.)"""
     records = []
     for f in faces:
         lie = [x for x in f if isinstance(x, str)]
         records.append(
             {"vertex_indices": [x for x in f if not isinstance(x, str)], **({"#vertex_indices": int(lie[0][1:])} if lie else {})}
         )
-    data = walked_ply(order, records, [("list", count_type, "int", "vertex_indices")])
-    with pytest.raises(MeshFileError, match=message):
+    before = [("group", [("list", "uchar", "int", "ids")], [{"ids": [1, 2]}])] if group else []
+    data = walked_ply(order, records, [("list", count_type, "int", "vertex_indices")], before)
+    short_line = r"|claims \d+ corners but its line gives" if order == "ascii" and not group else ""
+    with pytest.raises(MeshFileError, match=message + short_line):
         load_mesh(data, "ply")
 
 

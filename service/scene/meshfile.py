@@ -11,9 +11,10 @@ lines once and parsing their numbers in one go (the same arrays, bit for bit;
 ``f`` corners as ``v``, ``v/t``, ``v//n`` or ``v/t/n``, negative indices
 relative to the elements defined so far, polygons fan-triangulated). A binary PLY
 with polygons of several sizes or other list properties is walked record by
-record (each list at its own length; its corners gathered at once). The rest
-(ASCII PLY, OBJ mixing corner layouts, indented lines or line continuations)
-goes through trimesh.
+record (each list at its own length; its corners gathered at once), and so is
+an ASCII PLY, as the stream of numbers it is, once its face lines have been
+checked to hold the corners they claim. The rest (OBJ mixing corner layouts,
+indented lines or line continuations) goes through trimesh.
 
 Polygons are triangulated by the loader; vertex normals are kept when the
 file has them (smooth shading) and dropped otherwise (flat shading from the
@@ -175,9 +176,9 @@ def _checked(mesh: MeshData, max_coordinate: float | None) -> MeshData:
 
 
 class _Unsupported(Exception):
-    """A layout the fast readers leave to a slower one (rare: mixed OBJ corner layouts and
-    ASCII PLY to trimesh, binary PLY with polygons of several sizes or extra list properties
-    to `_ply_binary_walk`)."""
+    """A layout the fast readers leave to a slower one (rare: mixed OBJ corner layouts to
+    trimesh, binary PLY with polygons of several sizes or extra list properties to
+    `_ply_binary_walk`)."""
 
 
 _WS = np.zeros(256, bool)
@@ -513,8 +514,8 @@ def _ply_ascii_faces_check(data: bytes, elements: list, at: int) -> None:
 def _ply_fast(data: bytes) -> MeshData:
     fmt, elements, at = _ply_header(data)
     if fmt == "ascii":
-        _ply_ascii_faces_check(data, elements, at)
-        raise _Unsupported  # ascii: the general reader, once its face lines hold what they claim
+        _ply_ascii_faces_check(data, elements, at)  # (line by line: names the face whose line is short)
+        return _ply_ascii_walk(data, elements, at)
     if fmt not in ("binary_little_endian", "binary_big_endian"):
         raise _Unsupported
     order = "<" if fmt == "binary_little_endian" else ">"
@@ -634,6 +635,94 @@ def _ply_binary_walk(data: bytes, elements: list, at: int, order: str) -> MeshDa
         if name == "face":
             face = _gathered_fans(data, np.asarray(starts, np.int64), np.asarray(corners, np.int64), _ply_type(props[target][2], order))
     return _ply_mesh(vertex, face)
+
+
+def _ply_ascii_walk(data: bytes, elements: list, at: int) -> MeshData:
+    """An ASCII PLY read as the stream of numbers it is, each list at its own count. trimesh (which read
+    them before) refused a texture-coordinate list before the corners (a numpy broadcast error), dropped
+    faces of fewer than 3 corners without a word, and where the line check cannot run (a list element
+    before the faces) read a face claiming 255 corners as the triangle its line gave."""
+    tokens = data[at:].split()
+    pos, end = 0, len(tokens)
+    vertex = face = None
+    for name, count, props in elements:
+        if not any(p[0] == "list" for p in props):
+            names = [p[1] for p in props if len(p) == 2]
+            if len(names) != len(props) or len(set(names)) != len(names):
+                raise MeshFileError(f"cannot parse PLY mesh: bad properties of element {name!r}")
+            for p in props:
+                _ply_type(p[0], "<")  # (a known type)
+            n = count * len(props)
+            if pos + n > end:
+                raise MeshFileError(f"cannot parse PLY mesh: the header declares {count} {name} records, the file ends first")
+            if name == "vertex":
+                try:
+                    values = np.array(tokens[pos : pos + n]).astype(np.float64).reshape(count, len(props))
+                except ValueError:
+                    raise MeshFileError("cannot parse PLY mesh: a vertex value is not a number") from None
+                vertex = np.empty(count, [(a, np.float64) for a in names])
+                for j, a in enumerate(names):
+                    vertex[a] = values[:, j]
+            pos += n
+            continue
+        if name == "vertex":
+            raise MeshFileError("cannot parse PLY mesh: the vertex element has a list property")
+        if any((p[0] == "list") != (len(p) == 4) or (p[0] != "list" and len(p) != 2) for p in props):
+            raise MeshFileError(f"cannot parse PLY mesh: bad properties of element {name!r}")
+        lists = [p[0] == "list" for p in props]
+        indices = ("vertex_indices", "vertex_index")
+        target = next((i for i, p in enumerate(props) if name == "face" and p[0] == "list" and p[3] in indices), -1)
+        if name == "face" and target < 0:
+            raise MeshFileError("cannot parse PLY mesh: element 'face' has no vertex_indices list")
+        starts, corners = [], []
+        ends = f"cannot parse PLY mesh: the header declares {count} {name} records, the file ends at record "
+        try:
+            for k in range(count):
+                for j, is_list in enumerate(lists):
+                    if not is_list:
+                        pos += 1
+                        continue
+                    if pos >= end:
+                        raise MeshFileError(ends + str(k))
+                    c = int(tokens[pos])
+                    pos += 1
+                    if j == target and c < 3:
+                        raise MeshFileError(f"the mesh file has faces with fewer than 3 vertices (face {k} has {c})")
+                    if c < 0:
+                        raise MeshFileError(f"cannot parse PLY mesh: {name} record {k} has a list of {c} entries")
+                    if j == target:
+                        starts.append(pos)
+                        corners.append(c)
+                    pos += c
+                if pos > end:
+                    raise MeshFileError(ends + str(k))
+        except ValueError as e:
+            raise MeshFileError(f"cannot parse PLY mesh: a list count of element {name!r} is not a whole number ({e})") from None
+        if name == "face":
+            if not starts:
+                face = np.zeros((0, 3), np.int64)
+                continue
+            at_ = np.asarray(starts, np.int64)
+            cs = np.asarray(corners, np.int64)
+            flat = np.concatenate([np.arange(a, a + c) for a, c in zip(at_, cs, strict=True)])
+            try:
+                values = np.array([tokens[i] for i in flat]).astype(np.int64)
+            except ValueError:
+                raise MeshFileError("cannot parse PLY mesh: a face index is not a whole number") from None
+            offsets = np.concatenate([[0], np.cumsum(cs)[:-1]])
+            face = _fans(values, offsets, cs)
+    return _ply_mesh(vertex, face)  # (numbers after the last element are ignored, as by the binary readers)
+
+
+def _fans(indices: np.ndarray, offsets: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """The fan triangles, in face order, of polygons whose ``corners`` indices start at ``offsets`` of ``indices``."""
+    parts, keys = [], []
+    for c in np.unique(corners):
+        sel = np.flatnonzero(corners == c)
+        idx = indices[offsets[sel][:, None] + np.arange(c)]
+        parts.append(np.stack([np.repeat(idx[:, :1], c - 2, 1), idx[:, 1:-1], idx[:, 2:]], -1).reshape(-1, 3))
+        keys.append((sel[:, None] * int(corners.max()) + np.arange(c - 2)).reshape(-1))
+    return np.concatenate(parts)[np.argsort(np.concatenate(keys), kind="stable")]
 
 
 def _gathered_fans(data: bytes, starts: np.ndarray, corners: np.ndarray, itype: np.dtype) -> np.ndarray:
