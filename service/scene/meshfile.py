@@ -702,14 +702,13 @@ def _ply_ascii_walk(data: bytes, elements: list, at: int) -> MeshData:
             if not starts:
                 face = np.zeros((0, 3), np.int64)
                 continue
-            at_ = np.asarray(starts, np.int64)
             cs = np.asarray(corners, np.int64)
-            flat = np.concatenate([np.arange(a, a + c) for a, c in zip(at_, cs, strict=True)])
+            offsets = _corner_offsets(cs)
+            flat = np.repeat(np.asarray(starts, np.int64), cs) + np.arange(int(cs.sum())) - np.repeat(offsets, cs)
             try:
                 values = np.array([tokens[i] for i in flat]).astype(np.int64)
             except ValueError:
                 raise MeshFileError("cannot parse PLY mesh: a face index is not a whole number") from None
-            offsets = np.concatenate([[0], np.cumsum(cs)[:-1]])
             face = _fans(values, offsets, cs)
     return _ply_mesh(vertex, face)  # (numbers after the last element are ignored, as by the binary readers)
 
@@ -730,17 +729,16 @@ def _gathered_fans(data: bytes, starts: np.ndarray, corners: np.ndarray, itype: 
     byte offsets ``starts`` of ``data``."""
     if len(starts) == 0:
         return np.zeros((0, 3), np.int64)
+    offsets = _corner_offsets(corners)
+    at = np.repeat(starts, corners) + (np.arange(int(corners.sum())) - np.repeat(offsets, corners)) * itype.itemsize
     raw = np.frombuffer(data, np.uint8)
-    parts, keys = [], []
-    for c in np.unique(corners):
-        sel = np.flatnonzero(corners == c)
-        at = starts[sel][:, None] + np.arange(c) * itype.itemsize  # (faces, corners) byte offsets
-        idx = raw[at[..., None] + np.arange(itype.itemsize)].copy().view(itype)[..., 0].astype(np.int64)
-        fans = np.stack([np.repeat(idx[:, :1], c - 2, 1), idx[:, 1:-1], idx[:, 2:]], -1)  # (faces, c - 2, 3)
-        parts.append(fans.reshape(-1, 3))
-        keys.append((sel[:, None] * int(corners.max()) + np.arange(c - 2)).reshape(-1))
-    order = np.argsort(np.concatenate(keys), kind="stable")
-    return np.concatenate(parts)[order]
+    values = raw[at[:, None] + np.arange(itype.itemsize)].copy().view(itype)[:, 0].astype(np.int64)
+    return _fans(values, offsets, corners)
+
+
+def _corner_offsets(corners: np.ndarray) -> np.ndarray:
+    """Where each polygon's first corner is in the list of every polygon's corners."""
+    return np.concatenate([[0], np.cumsum(corners)[:-1]]).astype(np.int64)
 
 
 def _ply_mesh(vertex, face) -> MeshData:
