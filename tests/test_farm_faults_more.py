@@ -121,10 +121,10 @@ def test_storage_that_cannot_be_written_is_a_clear_507_and_the_job_finishes_once
     try:
         r = httpx.post(f"{farm.url}/v1/assets", content=os.urandom(4096), headers={"content-type": "application/octet-stream"})
         assert r.status_code == 507, r.text
-        assert "storage cannot be written: File too large" in r.json()["detail"], r.json()
+        assert "the farm's storage is full: File too large" in r.json()["detail"], r.json()
         worker_log = farm.logs / "worker0.log"
         deadline = time.monotonic() + 60
-        while "HTTP 507: the farm's storage cannot be written" not in worker_log.read_text():
+        while "HTTP 507: the farm's storage is full" not in worker_log.read_text():
             assert time.monotonic() < deadline, farm.log_tail("worker0")
             time.sleep(0.05)
         assert farm.client.job(jid)["state"] == "running"

@@ -127,8 +127,9 @@ def _install_error_handlers(app: FastAPI, redact: Redactor) -> None:
         if status is None:
             log.error("%s %s failed", request.method, request.url.path, exc_info=e)
             return body(request, 500, "Internal Server Error", ["Internal Server Error"])
-        log.error("the farm's storage cannot be written (%s %s): %s", request.method, request.url.path, e)
-        msg = f"the farm's storage cannot be written: {e.strerror or e} (free space on, or fix, the API's data directory; then retry)"
+        what = "is full" if status == 507 else "cannot be used"  # (EACCES may come from a read)
+        log.error("the farm's storage %s (%s %s): %s", what, request.method, request.url.path, e)
+        msg = f"the farm's storage {what}: {e.strerror or e} (free space on, or fix, the API's data directory; then retry)"
         return body(request, status, msg, [msg], {"Retry-After": "5"})
 
 
