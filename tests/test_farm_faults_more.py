@@ -52,10 +52,11 @@ def test_redis_lost_while_the_final_frame_is_assembled_does_not_fail_the_job(pro
     farm, proxy = proxied
     scene = tiny_scene(width=32, height=16, spp=8, seed=11)
     # every try of finish_assembly (redis-py's first and its two retries) meets a dropped connection
+    before = proxy.cuts
     proxy.cut(script_sha("finish"), times=3)
     jid = farm.client.submit(scene)["id"]
     job = farm.wait_job(jid, timeout=60)
-    assert proxy.cuts == 3, "the fault did not happen: the test proves nothing"
+    assert proxy.cuts - before == 3, "the fault did not happen: the test proves nothing"
     assert job["state"] == "done", job
     assert all(t["state"] == "done" and t["attempts"] == 1 for t in job["tiles"]), job["tiles"]
     farm.client.fetch_image(jid, tmp_path / "out.exr")
@@ -90,10 +91,11 @@ def test_kill_9_of_the_api_mid_upload_or_mid_assembly_loses_nothing(proxied, tmp
     scene = tiny_scene(width=32, height=16, spp=8, seed=14)
     api = farm.api
     assert api is not None
+    before = proxy.cuts
     proxy.cut(script_sha(script), times=1, on_cut=lambda: os.kill(api.pid, signal.SIGKILL))
     jid = farm.client.submit(scene)["id"]
     api.wait(timeout=60)
-    assert proxy.cuts >= 1 and api.returncode == -signal.SIGKILL
+    assert proxy.cuts > before and api.returncode == -signal.SIGKILL
     farm.start_api()
     job = farm.wait_job(jid, timeout=60)
     assert job["state"] == "done", job
