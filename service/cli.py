@@ -581,8 +581,10 @@ def refine(
     spp: str = typer.Option(..., "--spp", help="+N: add N samples per pixel; N: refine to N in all"),
 ):
     """Render a done job on to more samples per pixel; only the new samples are rendered (service/refine.py)."""
+    import re
+
     text = spp.strip()
-    if not text.lstrip("+").isdigit():
+    if not re.fullmatch(r"\+?[0-9]+", text):  # (str.isdigit took "++4" and "²", and int() then raised)
         console.print(f"[red]--spp: must be +N (samples to add) or N (the new spp), not {spp!r}[/]", highlight=False)
         raise typer.Exit(2)
     with _client(_settings(ctx)) as client:
@@ -734,7 +736,20 @@ def serve(
     if not settings.redis_url:
         console.print("[red]clfarm serve needs a Redis[/]: set CLFARM_REDIS_URL (or run `clfarm up`)")
         raise typer.Exit(EXIT_UNREACHABLE) from None
+    _storage_or_exit(settings.data)
     serve_api(settings, fd)
+
+
+def _storage_or_exit(data: Path) -> None:
+    """The storage directory made (the API makes it too: a path that cannot be one was a traceback in
+    uvicorn's start-up, exit 3), or exit 2 naming CLFARM_DATA."""
+    from .storage import Storage
+
+    try:
+        Storage(data).ensure()
+    except OSError as e:
+        console.print(f"[red]CLFARM_DATA / --data {data}: cannot be the storage directory[/]: {e}", highlight=False)
+        raise typer.Exit(EXIT_BAD_INPUT) from None
 
 
 @app.command()

@@ -17,9 +17,9 @@ A refined job's accumulator is per round (keyed by its first sample) and
 starts from the stored sums of the samples before it (`service.refine`).
 
 A failed assembly fails the job with the reason, which clients read: the
-server's paths in it are replaced by ``<path>`` (the log has them). One that
-loses Redis (killed, restarting) fails nothing: its guard lapses and the
-recovery assembles the job again.
+server's paths in it are replaced by ``<path>`` (the log has them). Redis
+going away mid-assembly is not a failure of the job: the assembly is left to
+`recover`, once the guard lapses.
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ from .. import __version__, refine, render_cache
 from ..imaging.assemble import FilmAccumulator
 from ..imaging.exr import write_frame
 from ..imaging.preview import png_bytes, write_png
+from ..protocol.connection import QueueUnavailable
 from ..protocol.queue import Queue
 from ..protocol.tile_result import TileResult
 from ..scene import Scene, tile_grid, validate_scene
@@ -45,6 +46,14 @@ from .frame_assembly import FrameAssembly, accumulator_key
 from .redaction import Redactor
 
 log = logging.getLogger("clfarm.api.assembly")
+
+TRANSIENT_REDIS_ERRORS = (redis.ConnectionError, redis.TimeoutError, redis.exceptions.ReadOnlyError, QueueUnavailable)
+"""Errors that say Redis is unreachable for now, not that the job cannot be assembled (BusyLoadingError,
+Redis loading its AOF after a restart, is a ConnectionError)."""
+
+TRANSIENT_TRIES = 5
+"""Assemblies of one job in a row that a Redis error may cut short before the job fails with it (each
+try after the first needs Redis answering the recovery loop: one that keeps failing is no outage)."""
 
 
 class Assembler(FrameAssembly):
@@ -60,6 +69,7 @@ class Assembler(FrameAssembly):
         self._preview_lock = threading.Lock()  # one preview build at a time: accumulators are not thread-safe
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="assemble")
         self._redact = Redactor(storage.root)
+        self._interrupted: dict[str, int] = {}  # job -> assemblies in a row cut short by a Redis error
 
     # -- scenes -------------------------------------------------------------------------
     def scene(self, job_id: str) -> Scene | None:
@@ -108,17 +118,26 @@ class Assembler(FrameAssembly):
     def _finalize_logged(self, job_id: str) -> None:
         try:
             self.finalize(job_id)
-        except (redis.ConnectionError, redis.TimeoutError) as e:
-            # Redis away (killed, restarting, loading its AOF) is no verdict on the frame: the
-            # assembly's guard lapses one lease later and the recovery loop of whichever API sees
-            # Redis first assembles it again (every step of finalize can be repeated).
-            log.warning("assembling job %s stopped: Redis is unreachable (%s); the recovery takes it over", job_id, e)
+            self._interrupted.pop(job_id, None)
+        except TRANSIENT_REDIS_ERRORS as e:
+            # Redis went away (killed, restarting, loading its AOF, failing over) mid-assembly: nothing
+            # is wrong with the job. Its guard lapses after a lease and `recover` assembles it again
+            # (which it can only do with Redis answering), unless that keeps failing the same way.
+            times = self._interrupted[job_id] = self._interrupted.get(job_id, 0) + 1
+            if times < TRANSIENT_TRIES:
+                log.warning("assembling job %s was interrupted by Redis (%s): it is assembled again once Redis is back", job_id, e)
+                return
+            self._abort(job_id, f"assembling the frame failed {times} times on a Redis error: {e}")
         except Exception as e:  # a failed assembly fails the job, with the reason
             log.exception("assembling job %s failed", job_id)
-            try:
-                self.queue.abort_assembly(job_id, f"assembling the frame failed: {self._redact(str(e))}")
-            except Exception:
-                log.exception("could not record the failure of job %s (its guard will lapse and it will be retried)", job_id)
+            self._abort(job_id, f"assembling the frame failed: {e}")
+
+    def _abort(self, job_id: str, message: str) -> None:
+        self._interrupted.pop(job_id, None)
+        try:
+            self.queue.abort_assembly(job_id, self._redact(message))
+        except Exception:
+            log.exception("could not record the failure of job %s (its guard will lapse and it will be retried)", job_id)
 
     def finalize(self, job_id: str) -> None:
         began = time.perf_counter()

@@ -9,9 +9,12 @@ one pass without the GIL, ~0.3 s for a 1.3M-triangle OBJ) or, where it is not
 built or the file is not in the plain layout, by numpy splitting out those
 lines once and parsing their numbers in one go (the same arrays, bit for bit;
 ``f`` corners as ``v``, ``v/t``, ``v//n`` or ``v/t/n``, negative indices
-relative to the elements defined so far, polygons fan-triangulated). The rest
-(ASCII PLY, binary PLY with polygons of several sizes, OBJ mixing corner
-layouts, indented lines or line continuations) goes through trimesh.
+relative to the elements defined so far, polygons fan-triangulated). A binary PLY
+with polygons of several sizes or other list properties is walked record by
+record (each list at its own length; its corners gathered at once), and so is
+an ASCII PLY, as the stream of numbers it is, once its face lines have been
+checked to hold the corners they claim. The rest (OBJ mixing corner layouts,
+indented lines or line continuations) goes through trimesh.
 
 Polygons are triangulated by the loader; vertex normals are kept when the
 file has them (smooth shading) and dropped otherwise (flat shading from the
@@ -173,8 +176,9 @@ def _checked(mesh: MeshData, max_coordinate: float | None) -> MeshData:
 
 
 class _Unsupported(Exception):
-    """A layout the fast readers leave to trimesh (rare: mixed OBJ corner layouts,
-    ASCII PLY, binary PLY with polygons of several sizes or extra list properties)."""
+    """A layout the fast readers leave to a slower one (rare: mixed OBJ corner layouts to
+    trimesh, binary PLY with polygons of several sizes or extra list properties to
+    `_ply_binary_walk`)."""
 
 
 _WS = np.zeros(256, bool)
@@ -510,11 +514,22 @@ def _ply_ascii_faces_check(data: bytes, elements: list, at: int) -> None:
 def _ply_fast(data: bytes) -> MeshData:
     fmt, elements, at = _ply_header(data)
     if fmt == "ascii":
-        _ply_ascii_faces_check(data, elements, at)
-        raise _Unsupported  # ascii: the general reader, once its face lines hold what they claim
+        _ply_ascii_faces_check(data, elements, at)  # (line by line: names the face whose line is short)
+        return _ply_ascii_walk(data, elements, at)
     if fmt not in ("binary_little_endian", "binary_big_endian"):
         raise _Unsupported
     order = "<" if fmt == "binary_little_endian" else ">"
+    try:
+        return _ply_binary_uniform(data, elements, at, order)
+    except _Unsupported:
+        # trimesh reads every list at its first record's length: polygons of several sizes were
+        # "PLY is unexpected length!", and a count that overran the file could pass as a triangle
+        return _ply_binary_walk(data, elements, at, order)
+
+
+def _ply_binary_uniform(data: bytes, elements: list, at: int, order: str) -> MeshData:
+    """A binary PLY whose faces all have the first face's corner count, with no other list property
+    (the common layout), over the whole file at once; `_Unsupported` for any other."""
     vertex = face = None
     for name, count, props in elements:
         lists = [i for i, p in enumerate(props) if p[0] == "list"]
@@ -559,6 +574,175 @@ def _ply_fast(data: bytes) -> MeshData:
             if name == "vertex":
                 vertex = np.frombuffer(data, rec, count, at)
             at += count * rec.itemsize
+    return _ply_mesh(vertex, face)
+
+
+def _ply_binary_walk(data: bytes, elements: list, at: int, order: str) -> MeshData:
+    """Any binary PLY layout: an element with list properties is walked record by record (each list's
+    length is its own count: polygons of several sizes, texture-coordinate lists, list elements before
+    the faces), the corners then gathered at once. A count below 3 or past the file's end is an error."""
+    import struct
+
+    vertex = face = None
+    for name, count, props in elements:
+        if not any(p[0] == "list" for p in props):
+            fields = [(p[1], _ply_type(p[0], order)) for p in props if len(p) == 2]
+            if len(fields) != len(props) or len({f[0] for f in fields}) != len(fields):
+                raise MeshFileError(f"cannot parse PLY mesh: bad properties of element {name!r}")
+            rec = np.dtype(fields) if fields else np.dtype([])
+            if at + count * rec.itemsize > len(data):
+                raise MeshFileError(f"cannot parse PLY mesh: the header declares {count} {name} records, the file ends first")
+            if name == "vertex":
+                vertex = np.frombuffer(data, rec, count, at)
+            at += count * rec.itemsize
+            continue
+        if name == "vertex":
+            raise MeshFileError("cannot parse PLY mesh: the vertex element has a list property")
+        # per property: (struct of the count, item size) for a list, (None, size) for a scalar
+        layout: list[tuple[struct.Struct | None, int]] = []
+        for p in props:
+            if p[0] == "list" and len(p) == 4:
+                layout.append((struct.Struct(order + _ply_type(p[1], order).char), _ply_type(p[2], order).itemsize))
+            elif p[0] != "list" and len(p) == 2:
+                layout.append((None, _ply_type(p[0], order).itemsize))
+            else:
+                raise MeshFileError(f"cannot parse PLY mesh: bad properties of element {name!r}")
+        indices = ("vertex_indices", "vertex_index")
+        target = next((i for i, p in enumerate(props) if name == "face" and p[0] == "list" and p[3] in indices), -1)
+        if name == "face" and target < 0:
+            raise MeshFileError("cannot parse PLY mesh: element 'face' has no vertex_indices list")
+        starts, corners = [], []
+        end = len(data)
+        for k in range(count):
+            for j, (counter, size) in enumerate(layout):
+                if counter is None:
+                    at += size
+                    continue
+                if at + counter.size > end:
+                    raise MeshFileError(f"cannot parse PLY mesh: the header declares {count} {name} records, the file ends at record {k}")
+                (c,) = counter.unpack_from(data, at)
+                at += counter.size
+                if j == target:
+                    if c < 3:
+                        raise MeshFileError(f"the mesh file has faces with fewer than 3 vertices (face {k} has {c})")
+                    starts.append(at)
+                    corners.append(c)
+                elif c < 0:
+                    raise MeshFileError(f"cannot parse PLY mesh: {name} record {k} has a list of {c} entries")
+                at += c * size
+            if at > end:
+                raise MeshFileError(f"cannot parse PLY mesh: the header declares {count} {name} records, the file ends at record {k}")
+        if name == "face":
+            face = _gathered_fans(data, np.asarray(starts, np.int64), np.asarray(corners, np.int64), _ply_type(props[target][2], order))
+    return _ply_mesh(vertex, face)
+
+
+def _ply_ascii_walk(data: bytes, elements: list, at: int) -> MeshData:
+    """An ASCII PLY read as the stream of numbers it is, each list at its own count. trimesh (which read
+    them before) refused a texture-coordinate list before the corners (a numpy broadcast error), dropped
+    faces of fewer than 3 corners without a word, and where the line check cannot run (a list element
+    before the faces) read a face claiming 255 corners as the triangle its line gave."""
+    tokens = data[at:].split()
+    pos, end = 0, len(tokens)
+    vertex = face = None
+    for name, count, props in elements:
+        if not any(p[0] == "list" for p in props):
+            names = [p[1] for p in props if len(p) == 2]
+            if len(names) != len(props) or len(set(names)) != len(names):
+                raise MeshFileError(f"cannot parse PLY mesh: bad properties of element {name!r}")
+            for p in props:
+                _ply_type(p[0], "<")  # (a known type)
+            n = count * len(props)
+            if pos + n > end:
+                raise MeshFileError(f"cannot parse PLY mesh: the header declares {count} {name} records, the file ends first")
+            if name == "vertex":
+                try:
+                    values = np.array(tokens[pos : pos + n]).astype(np.float64).reshape(count, len(props))
+                except ValueError:
+                    raise MeshFileError("cannot parse PLY mesh: a vertex value is not a number") from None
+                vertex = np.empty(count, [(a, np.float64) for a in names])
+                for j, a in enumerate(names):
+                    vertex[a] = values[:, j]
+            pos += n
+            continue
+        if name == "vertex":
+            raise MeshFileError("cannot parse PLY mesh: the vertex element has a list property")
+        if any((p[0] == "list") != (len(p) == 4) or (p[0] != "list" and len(p) != 2) for p in props):
+            raise MeshFileError(f"cannot parse PLY mesh: bad properties of element {name!r}")
+        lists = [p[0] == "list" for p in props]
+        indices = ("vertex_indices", "vertex_index")
+        target = next((i for i, p in enumerate(props) if name == "face" and p[0] == "list" and p[3] in indices), -1)
+        if name == "face" and target < 0:
+            raise MeshFileError("cannot parse PLY mesh: element 'face' has no vertex_indices list")
+        starts, corners = [], []
+        ends = f"cannot parse PLY mesh: the header declares {count} {name} records, the file ends at record "
+        try:
+            for k in range(count):
+                for j, is_list in enumerate(lists):
+                    if not is_list:
+                        pos += 1
+                        continue
+                    if pos >= end:
+                        raise MeshFileError(ends + str(k))
+                    c = int(tokens[pos])
+                    pos += 1
+                    if j == target and c < 3:
+                        raise MeshFileError(f"the mesh file has faces with fewer than 3 vertices (face {k} has {c})")
+                    if c < 0:
+                        raise MeshFileError(f"cannot parse PLY mesh: {name} record {k} has a list of {c} entries")
+                    if j == target:
+                        starts.append(pos)
+                        corners.append(c)
+                    pos += c
+                if pos > end:
+                    raise MeshFileError(ends + str(k))
+        except ValueError as e:
+            raise MeshFileError(f"cannot parse PLY mesh: a list count of element {name!r} is not a whole number ({e})") from None
+        if name == "face":
+            if not starts:
+                face = np.zeros((0, 3), np.int64)
+                continue
+            cs = np.asarray(corners, np.int64)
+            offsets = _corner_offsets(cs)
+            flat = np.repeat(np.asarray(starts, np.int64), cs) + np.arange(int(cs.sum())) - np.repeat(offsets, cs)
+            try:
+                values = np.array([tokens[i] for i in flat]).astype(np.int64)
+            except ValueError:
+                raise MeshFileError("cannot parse PLY mesh: a face index is not a whole number") from None
+            face = _fans(values, offsets, cs)
+    return _ply_mesh(vertex, face)  # (numbers after the last element are ignored, as by the binary readers)
+
+
+def _fans(indices: np.ndarray, offsets: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """The fan triangles, in face order, of polygons whose ``corners`` indices start at ``offsets`` of ``indices``."""
+    parts, keys = [], []
+    for c in np.unique(corners):
+        sel = np.flatnonzero(corners == c)
+        idx = indices[offsets[sel][:, None] + np.arange(c)]
+        parts.append(np.stack([np.repeat(idx[:, :1], c - 2, 1), idx[:, 1:-1], idx[:, 2:]], -1).reshape(-1, 3))
+        keys.append((sel[:, None] * int(corners.max()) + np.arange(c - 2)).reshape(-1))
+    return np.concatenate(parts)[np.argsort(np.concatenate(keys), kind="stable")]
+
+
+def _gathered_fans(data: bytes, starts: np.ndarray, corners: np.ndarray, itype: np.dtype) -> np.ndarray:
+    """The fan triangles, in face order, of the polygons whose ``corners`` indices of type ``itype`` begin at
+    byte offsets ``starts`` of ``data``."""
+    if len(starts) == 0:
+        return np.zeros((0, 3), np.int64)
+    offsets = _corner_offsets(corners)
+    at = np.repeat(starts, corners) + (np.arange(int(corners.sum())) - np.repeat(offsets, corners)) * itype.itemsize
+    raw = np.frombuffer(data, np.uint8)
+    values = raw[at[:, None] + np.arange(itype.itemsize)].copy().view(itype)[:, 0].astype(np.int64)
+    return _fans(values, offsets, corners)
+
+
+def _corner_offsets(corners: np.ndarray) -> np.ndarray:
+    """Where each polygon's first corner is in the list of every polygon's corners."""
+    return np.concatenate([[0], np.cumsum(corners)[:-1]]).astype(np.int64)
+
+
+def _ply_mesh(vertex, face) -> MeshData:
+    """The mesh of a binary PLY's vertex records and triangles."""
     names: tuple[str, ...] = (vertex.dtype.names or ()) if vertex is not None else ()
     if vertex is None or face is None or not all(a in names for a in "xyz"):
         raise MeshFileError("cannot parse PLY mesh: no vertex x, y, z or no face element")

@@ -79,7 +79,7 @@ def _job_or_404(farm: Farm, job_id: str, tiles: bool = True, user: User | None =
     openapi_extra=_SCENE_BODY,
     responses={
         200: {"model": SubmitResult, "description": "the client token, or the render cache (`cached: true`), named a job submitted before"},
-        **error_responses(401, 409, 413, 422, 429, 503),
+        **error_responses(401, 409, 413, 422, 429, 503, 507),
     },
 )
 async def submit_job(
@@ -191,6 +191,9 @@ def retry_job(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User 
     status, _ = farm.queue.retry(job_id)
     if status == "missing":
         raise ApiError(404, f"job {job_id} not found")
+    if status == "finalize":  # every tile done (its assembly had failed): it assembles again, here
+        farm.assembler.finalize_soon(job_id)
+        return _job_or_404(farm, job_id, tiles=False)
     if status != "ok":
         raise ApiError(409, f"job {job_id} is {status}; only failed or cancelled jobs can be retried")
     farm.queue.own(job_id)  # queued again: it counts against its client's limit

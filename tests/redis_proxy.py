@@ -1,0 +1,88 @@
+"""A unix-socket proxy in front of a real redis-server that can cut chosen commands.
+
+`RedisProxy(upstream, path)` forwards every connection made to ``path`` to the Redis on the
+``upstream`` socket, byte for byte. ``cut(pattern, times)`` arms it: the next ``times`` client
+writes that contain ``pattern`` (a script's sha1, a key) are not forwarded; the proxy closes that
+connection instead, which the client reads as Redis dropping it (ConnectionError), the command
+never run. With ``after=True`` the command is forwarded and run, and the connection is closed
+instead of passing its reply on: Redis died after the write, before answering. ``on_cut`` (a
+callable) runs at each cut, before the connection closes: to kill -9 the process that sent it. ``cuts``
+counts them, so a test can check that the fault really happened. It stands in for a Redis
+killed or restarted at exactly one moment of a job's life, without a race.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+import threading
+from collections.abc import Callable
+from pathlib import Path
+
+
+class RedisProxy:
+    def __init__(self, upstream: str | Path, path: str | Path):
+        self.upstream = str(upstream)
+        self.path = str(path)
+        self.cuts = 0
+        self._pattern = b""
+        self._left = 0
+        self._after = False
+        self._on_cut: Callable[[], object] | None = None
+        self._lock = threading.Lock()
+        self._server = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        self._server.bind(self.path)
+        self._server.listen(64)
+        threading.Thread(target=self._accept, daemon=True).start()
+
+    def cut(self, pattern: bytes, times: int, after: bool = False, on_cut: Callable[[], object] | None = None) -> None:
+        with self._lock:
+            self._pattern, self._left, self._after, self._on_cut = pattern, times, after, on_cut
+
+    def _should_cut(self, chunk: bytes) -> str:
+        """ "" (forward it), "before" (drop it and the connection) or "after" (forward it, drop the reply)."""
+        with self._lock:
+            if self._left > 0 and self._pattern in chunk:
+                self._left -= 1
+                self.cuts += 1
+                if self._on_cut is not None:
+                    self._on_cut()
+                return "after" if self._after else "before"
+            return ""
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                client, _ = self._server.accept()
+            except OSError:
+                return  # closed
+            up = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            try:
+                up.connect(self.upstream)
+            except OSError:
+                client.close()
+                continue
+            reply_cut = threading.Event()  # set: the next reply on this connection is not passed on
+            threading.Thread(target=self._pump, args=(client, up, reply_cut, True), daemon=True).start()
+            threading.Thread(target=self._pump, args=(up, client, reply_cut, False), daemon=True).start()
+
+    def _pump(self, src: socket.socket, dst: socket.socket, reply_cut: threading.Event, from_client: bool) -> None:
+        try:
+            while chunk := src.recv(65536):
+                if not from_client and reply_cut.is_set():
+                    break
+                how = self._should_cut(chunk) if from_client else ""
+                if how == "before":
+                    break
+                if how == "after":
+                    reply_cut.set()
+                dst.sendall(chunk)
+        except OSError:
+            pass
+        for s in (src, dst):
+            with contextlib.suppress(OSError):
+                s.shutdown(socket.SHUT_RDWR)
+            s.close()
+
+    def close(self) -> None:
+        self._server.close()
