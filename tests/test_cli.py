@@ -131,7 +131,7 @@ def test_render_in_process_ends_without_the_teardown_once_its_files_are_written(
 
 def test_render_in_process_prints_its_timeline_with_clfarm_timeline(scene_file, tmp_path):
     """With CLFARM_TIMELINE=1, `clfarm render --in-process` prints its phases when it ends
-    (service/startup_timeline.py), in time order: the head start's threads among them (the device
+    (service/startup_timeline.py), in time order, each with its thread's CPU-s: the head start's threads among them (the device
     opened on its thread, the mesh file loading before the scene is validated), and the image
     is the same."""
     out = tmp_path / "out.exr"
@@ -142,7 +142,8 @@ def test_render_in_process_prints_its_timeline_with_clfarm_timeline(scene_file, 
     marks = []
     for line in r.stderr.splitlines():
         if line.startswith("timeline "):
-            _, wall, _, _, cpu, _, thread, name = line.split(None, 7)
+            _, wall, _, _, cpu, _, own, _, _, thread, name = line.split(None, 10)
+            assert 0 <= float(own) <= float(cpu) + 0.01, line  # (a thread's CPU-s are part of the process's)
             marks.append((float(wall), float(cpu), thread, name))
     names = [m[3] for m in marks]
     assert [m[0] for m in marks] == sorted(m[0] for m in marks) and names[0] == "cli: imports begin" and names[-1] == "exit"

@@ -387,7 +387,7 @@ def test_closure_slack_keeps_loose_parallelograms_watertight(dev):
     assert not parallelogram_mask(tris, pairs).any()
     bvh = build_bvh(tris, None, pairs=pairs)
     geo = GeometryBuffers(
-        bvh=bvh, n_triangles=len(tris), n_spheres=0, bounds=np.zeros((2, 3), np.float32), build_seconds=0.0, parallelograms=pairs
+        bvh=bvh, n_triangles=len(tris), n_spheres=0, bounds_made=np.zeros((2, 3), np.float32), build_seconds=0.0, parallelograms=pairs
     )
     for dist_scale, inside, depth in RAY_SETS:
         o, d = quad_edge_rays(rng, cells(tris), 40_000, dist_scale, inside, depth)

@@ -24,10 +24,13 @@ from __future__ import annotations
 import dataclasses
 import logging
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Protocol
 
 import numpy as np
+
+from service.startup_timeline import mark
 
 from .bvh import prepared
 from .bvh.build import BVH
@@ -89,10 +92,15 @@ def build_or_fetch(
     parallelograms: np.ndarray,
     share: BvhShare | None = None,
     stats: SharingStats | None = None,
+    on_no_build: Callable[[], None] | None = None,
     **build_options,
 ) -> GeometryBuffers:
     """``build_options``: GeometryBuffers.build's ellipsoids and moving spheres; a BVH with any of
-    them is built here and not shared (their lanes are not part of the prepared format yet)."""
+    them is built here and not shared (their lanes are not part of the prepared format yet).
+    ``on_no_build()`` is called, on this thread, as soon as the share gave a blob for the key:
+    no builder's working memory is coming (unless the blob fails its checks, and then it is
+    built after all), so the caller may make the buffers it holds back for the build's peak
+    (SceneRenderer: the triangles' device array) while the blob is checked."""
     if any(len(v) for v in build_options.values() if v is not None):
         share = None
     if share is None:
@@ -102,8 +110,10 @@ def build_or_fetch(
             stats.count("built")
         return geo
     key = prepared.geometry_key(triangles, spheres, parallelograms)
-    fetched = _fetched(share, key, triangles, spheres, stats)
+    mark("BVH: geometry key made")
+    fetched = _fetched(share, key, triangles, spheres, stats, on_no_build)
     if fetched is not None:
+        mark("BVH: fetched blob checked")
         return GeometryBuffers.from_bvh(fetched, triangles, spheres, parallelograms)
     geo = GeometryBuffers.build(triangles, spheres, parallelograms=parallelograms)
     if stats is not None:
@@ -120,12 +130,21 @@ def build_or_fetch(
     return geo
 
 
-def _fetched(share: BvhShare, key: str, triangles: np.ndarray, spheres: np.ndarray, stats: SharingStats | None) -> BVH | None:
+def _fetched(
+    share: BvhShare,
+    key: str,
+    triangles: np.ndarray,
+    spheres: np.ndarray,
+    stats: SharingStats | None,
+    on_no_build: Callable[[], None] | None = None,
+) -> BVH | None:
     """The stored BVH of this geometry, checked (its arrays views of the fetched blob), or None:
     none stored, the store unreachable, or refused (then the blob is let go before the build)."""
     data = _quietly(lambda: share.fetch(key), f"fetching prepared BVH {key[:12]}")
     if data is None:
         return None
+    if on_no_build is not None:
+        on_no_build()
     try:
         bvh = prepared.from_bytes(data, triangles, spheres)
     except ValueError as e:

@@ -25,7 +25,9 @@ matches its ``GEOMETRY_PARAMS``:
 
 from __future__ import annotations
 
+import functools
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -130,10 +132,28 @@ class GeometryBuffers:
     bvh: BVH
     n_triangles: int
     n_spheres: int
-    bounds: np.ndarray  # (2, 3) world AABB of everything (zeros when empty)
+    # (2, 3) world AABB of everything (zeros when empty), or what computes it on first use (`bounds`)
+    bounds_made: np.ndarray | Callable[[], np.ndarray]
     build_seconds: float  # host BVH build, including input checks and conversion
     parallelograms: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int32))  # (k, 2) triangle pairs
     host_dropped: bool = False  # drop_host_buffers() was called: the BVH lives on the device only
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """(2, 3) float32 world AABB of the triangles and spheres (zeros when empty), made on first
+        use: only the photon tracer reads it, and on 1.3M triangles it is a ~20 ms pass over them
+        that the BVH's thread no longer makes before the first tile. A renderer points it at the
+        device's copy of the triangles once it holds one (`bounds_from`): the same values, so the
+        same bounds, without keeping the builder's input alive for it."""
+        if callable(self.bounds_made):
+            self.bounds_made = self.bounds_made()
+        return self.bounds_made
+
+    def bounds_from(self, triangles: np.ndarray, spheres: np.ndarray) -> None:
+        """Make `bounds`, if not made yet, from these (n, 3, 3) triangles and (m, 4) spheres when
+        first read: the same values as the ones the geometry was built from (any strides)."""
+        if callable(self.bounds_made):
+            self.bounds_made = functools.partial(geometry_bounds, triangles, spheres)
 
     @classmethod
     def build(cls, triangles: np.ndarray, spheres: np.ndarray, parallelograms: np.ndarray | None = None, **bvh_options) -> GeometryBuffers:
@@ -167,7 +187,7 @@ class GeometryBuffers:
             bvh=bvh,
             n_triangles=len(tris),
             n_spheres=len(sph),
-            bounds=geometry_bounds(tris, sph),
+            bounds_made=functools.partial(geometry_bounds, tris, sph),
             build_seconds=time.perf_counter() - t0,
             parallelograms=pairs,
         )
@@ -180,7 +200,12 @@ class GeometryBuffers:
         sph = np.asarray(spheres, np.float32).reshape(-1, 4)
         pairs = np.ascontiguousarray(np.asarray(parallelograms).reshape(-1, 2), np.int32)
         return cls(
-            bvh=bvh, n_triangles=len(tris), n_spheres=len(sph), bounds=geometry_bounds(tris, sph), build_seconds=0.0, parallelograms=pairs
+            bvh=bvh,
+            n_triangles=len(tris),
+            n_spheres=len(sph),
+            bounds_made=functools.partial(geometry_bounds, tris, sph),
+            build_seconds=0.0,
+            parallelograms=pairs,
         )
 
     @property

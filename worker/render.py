@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -106,6 +107,9 @@ class SceneRenderer:
         # (worker/bvh/refit.py: their boxes and records again), keyed by their motion as well.
         pool = ThreadPoolExecutor(1, thread_name_prefix="clfarm-bvh")
         started: dict = {}
+        # set when the BVH is made, or as soon as no build is coming (a fetched blob, being checked):
+        # then the triangles' device array need not wait for the builder's peak to pass (geometry_ready)
+        no_build_peak = threading.Event()
 
         def start_geometry(g: GeometryInput) -> None:
             mark("geometry in world space: BVH starts")
@@ -127,6 +131,7 @@ class SceneRenderer:
                     g.parallelograms,
                     bvh_share,
                     bvh_stats,
+                    on_no_build=no_build_peak.set,
                     ellipsoids=g.ellipsoids,
                     moving_spheres=g.moving_spheres,
                     moving_triangles=g.moving_triangles,
@@ -134,6 +139,7 @@ class SceneRenderer:
                 )
                 if cache is None:
                     started["build"] = pool.submit(build)
+                    started["build"].add_done_callback(lambda _: no_build_peak.set())
                     return
                 # a sequence's frame: refit a resident tree of the same primitives, or build (and keep) one
                 topology = started["topology"] = topology_key(g.triangles, g.spheres, g.parallelograms, g.moving_triangles)
@@ -143,18 +149,26 @@ class SceneRenderer:
                 else:
                     refit = functools.partial(resident_geometry.refit_or_build, moving_triangles=g.moving_triangles)
                     started["build"] = pool.submit(refit, source, g.triangles, g.spheres, g.parallelograms, cache.max_sah_ratio, build)
+                started["build"].add_done_callback(lambda _: no_build_peak.set())
+
+        def bvh_made() -> None:
+            if "build" in started:
+                # a Geometry, or a sequence frame's PreparedGeometry (built or refit); the future held the builder's input
+                started["made"] = started.pop("build").result()
+                mark("BVH ready")
+                trim_heap()
 
         def geometry_ready(sb: SceneBuffers) -> None:
             # The per-triangle arrays the device holds are not kept twice: the compiled scene's
             # (u, v)s become views of the device's arrays now, its triangles once the BVH has
             # read them. The triangles' device array is made after the BVH (SceneBuffers): the
-            # builder's working memory, the preparation's peak, is freed by then.
+            # builder's working memory, the preparation's peak, is freed by then; a fetched BVH has
+            # no such peak: its array is made while the blob is checked, and the BVH taken after.
             cs.tri_uvs = sb.uvs_view
             if started["cached"] is None:
-                # a Geometry, or a sequence frame's PreparedGeometry (built or refit); the future held the builder's input
-                started["made"] = started.pop("build").result()
-                mark("BVH ready")
-                trim_heap()
+                no_build_peak.wait()
+                if started["build"].done():
+                    bvh_made()
 
         programs = ThreadPoolExecutor(1, thread_name_prefix="clfarm-programs")
         try:
@@ -165,6 +179,7 @@ class SceneRenderer:
             trim_heap()  # the mesh load's temporaries, before the scene buffers (worker/heap_trim.py)
             self.scene_buffers = SceneBuffers(self.device, cs, before_triangles=geometry_ready)
             mark("scene buffers uploaded")
+            bvh_made()  # (a fetched one still checked while the triangles' array was made)
             cached = started["cached"]
             self.bvh_built = cached is None
             self.bvh_refit = False
@@ -185,6 +200,8 @@ class SceneRenderer:
             pool.shutdown(wait=True)
             programs.shutdown(wait=False)  # (the renderer's own builds below wait for it, behind Device.program's lock)
         cs.triangles = self.scene_buffers.triangles_view
+        # (the photon tracer's bounds, if it reads them, from the device's copy: the builder's input can go)
+        self.geometry.bounds_from(cs.triangles, cs.spheres)
         if prepared is not None:
             # a refit tree on a device of its own memory: only its changed ranges are written
             self.device_geometry = resident_geometry.upload(prepared, self.device, cs.alpha_masks)
@@ -285,7 +302,7 @@ class SceneRenderer:
             self.device_geometry.kernel_args,
             self.scene_buffers.kernel_args,
             self.assets,
-            bounds=self.geometry.bounds,
+            bounds=lambda: self.geometry.bounds,  # (made on first use: GeometryBuffers.bounds)
         )
 
     def _with_new_integrator(self, t0: float) -> SceneRenderer:

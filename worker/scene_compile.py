@@ -521,6 +521,12 @@ def face_corners(rows: np.ndarray, faces: np.ndarray, aligned: bool = False) -> 
     if not aligned:
         return np.take(rows, faces, axis=0)
     out = aligned_empty((*faces.shape, *rows.shape[1:]), rows.dtype)
+    _gather_into(out, rows, faces)
+    return out
+
+
+def _gather_into(out: np.ndarray, rows: np.ndarray, faces: np.ndarray) -> None:
+    """``out[:] = rows[faces]`` (`face_corners`'s values and IndexError), with no temporary."""
     # np.take into ``out`` copies through a temporary unless it may wrap: the range is checked
     # here instead (fancy indexing's: -len <= i < len; a negative index counts from the end)
     if faces.size and (int(faces.max()) >= len(rows) or int(faces.min()) < -len(rows)):
@@ -532,7 +538,20 @@ def face_corners(rows: np.ndarray, faces: np.ndarray, aligned: bool = False) -> 
         np.take(rows, faces[part], axis=0, out=out[part], mode="wrap")
 
     in_halves(len(faces), gather)
-    return out
+
+
+@dataclass
+class Corners:
+    """A chunk for `_joined`: ``rows[faces]`` (`face_corners`), gathered straight into the joined
+    array, not into an array of its own that the join copies (the triangles of a mesh among other
+    shapes: 47 MB on the 1.3M statue). Until then it holds the (v, ...) rows and (n, 3) faces,
+    less than the (n, 3, ...) corners would take (a mesh has about half as many vertices as triangles)."""
+
+    rows: np.ndarray
+    faces: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.faces)
 
 
 def _shape_mesh(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
@@ -619,11 +638,13 @@ def _joined(chunks: list, row_shape: tuple, dtype) -> np.ndarray:
     """np.concatenate(chunks) into a new aligned array (worker/zero_copy.py: a device buffer
     can be made over it without a copy); the list is emptied as its chunks are copied. A chunk
     may be an int instead: that many rows of zeros, never written (their pages take no RAM:
-    `aligned_zeros`), or `Rows`: rows of one value."""
+    `aligned_zeros`), `Rows`: rows of one value, or `Corners`: gathered into place."""
     if len(chunks) == 1 and isinstance(chunks[0], np.ndarray):  # a scene of one shape: its array, when already as wanted
         only = chunks[0]
         if only.dtype == dtype and only.shape[1:] == row_shape and is_aligned(only):
             return chunks.pop()
+    if any(isinstance(c, Corners) and (c.rows.dtype != dtype or c.rows.shape[1:] != row_shape[1:]) for c in chunks):
+        raise TypeError("a Corners chunk's rows are not the joined array's type")
     rows = [c if isinstance(c, int) else c.n if isinstance(c, Rows) else len(c) for c in chunks]
     make = aligned_zeros if any(isinstance(c, int) for c in chunks) else aligned_empty
     out = make((sum(rows), *row_shape), dtype)
@@ -633,6 +654,8 @@ def _joined(chunks: list, row_shape: tuple, dtype) -> np.ndarray:
         n = c if isinstance(c, int) else c.n if isinstance(c, Rows) else len(c)
         if isinstance(c, Rows):
             out[at : at + n] = c.value
+        elif isinstance(c, Corners):
+            _gather_into(out[at : at + n], c.rows, c.faces)
         elif not isinstance(c, int):
             out[at : at + n] = c
         at += n
@@ -712,7 +735,7 @@ def compile_scene(
             return named[m]
         return add_record(m, f"shapes[{si}].material")
 
-    tri_chunks: list[np.ndarray] = []
+    tri_chunks: list[np.ndarray | Corners] = []
     uv_chunks: list[np.ndarray | int] = []  # an int: that many zero rows (a mesh without (u, v)s)
     info_chunks: list[np.ndarray | Rows] = []
     owner_chunks: list[np.ndarray | Rows] = []
@@ -790,7 +813,8 @@ def compile_scene(
         # Per vertex, then gathered per corner: the same values as transforming every corner
         # (each row's product is its own), a third of the arithmetic and no (n, 3, 3) float64 copy.
         world_v = transform_points(matrix, verts)
-        world32 = face_corners(world_v.astype(np.float32), faces, aligned=True)
+        # (gathered into the joined triangles: `_joined`)
+        world32 = Corners(world_v.astype(np.float32), faces)
         nrm4: np.ndarray | int = len(faces)  # without shading normals: zero rows, never written (_joined)
         normals = None
         if vnrms is not None:
@@ -800,7 +824,7 @@ def compile_scene(
                 normals = -normals
             nrm4[..., :3] = normals
             nrm4[..., 3] = 1.0
-        world = world32  # (n, 3, 3) float32
+        world = world32  # (n, 3, 3) float32 once joined
         if isinstance(shape, (Rectangle, Quad, Box)):
             # _QUAD_TRIS: (p0, p1, p2), (p0, p2, p3); swapped winding: (p0, p2, p1), (p0, p3, p2),
             # the same form with the triangles' roles exchanged

@@ -165,7 +165,9 @@ def normal_matrix(m: np.ndarray) -> np.ndarray:
 
 
 def transform_points(m: np.ndarray, p: np.ndarray) -> np.ndarray:
-    return p @ m[:3, :3].T + m[:3, 3]
+    out = p @ m[:3, :3].T
+    out += m[:3, 3]  # (in place: the same sums, without a second array the size of the points)
+    return out
 
 
 def transform_normals(m: np.ndarray, n: np.ndarray) -> np.ndarray:

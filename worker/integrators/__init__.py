@@ -24,6 +24,8 @@ class DeviceIntegrator(Protocol):
 
 
 def make_integrator(device, scene, compiled, geometry_args: GeometryArgs, scene_args: list, assets=None, bounds=None) -> DeviceIntegrator:
+    """``bounds``: the geometry's (2, 3) world AABB, or a function that makes it (called only by the
+    integrators that read it: the photon gatherer; on 1.3M triangles it is a ~20 ms pass)."""
     kind = scene.integrator.type
     if kind == "path":
         from .path import PathTracer
@@ -32,7 +34,7 @@ def make_integrator(device, scene, compiled, geometry_args: GeometryArgs, scene_
     if kind == "photon":
         from .photon import PhotonGatherer
 
-        return PhotonGatherer(device, scene, geometry_args, scene_args, compiled.camera, bounds)
+        return PhotonGatherer(device, scene, geometry_args, scene_args, compiled.camera, bounds() if callable(bounds) else bounds)
     if kind == "bdpt":
         from .bdpt import BidirectionalTracer
 
