@@ -474,15 +474,18 @@ def render_frame(
             if progress is not None:
                 progress(i + 1, len(tiles))
         return acc.image(), time.perf_counter() - t0
-    workers = [renderer] + [renderer.lane() for _ in range(n_lanes - 1)]
-    mark("lanes ready")
     # Lane k renders tiles k, k + n, k + 2n, ... in that order, each on its own thread (one
     # single-thread pool per lane); this thread adds each tile to the frame as soon as it and
     # every tile before it are done: grid order, so the frame's float sums do not depend on the
     # lanes, while the lanes render (and `progress` hears every tile, not all at the end).
     pools = [ThreadPoolExecutor(1, thread_name_prefix=f"clfarm-lane{k}") for k in range(n_lanes)]
     try:
-        futures = [pools[i % n_lanes].submit(workers[i % n_lanes].render_tile, tile) for i, tile in enumerate(tiles)]
+        # the first tile starts before the other lanes are made (their queues, films and sample
+        # buffers: ~10 ms of this thread), which then take their tiles in the same order as before
+        futures = [pools[0].submit(renderer.render_tile, tiles[0])]
+        workers = [renderer] + [renderer.lane() for _ in range(n_lanes - 1)]
+        mark("lanes ready")
+        futures += [pools[i % n_lanes].submit(workers[i % n_lanes].render_tile, tile) for i, tile in enumerate(tiles) if i]
         for i, future in enumerate(futures):
             acc.add(future.result())
             if progress is not None:

@@ -64,20 +64,22 @@ class SceneBuffers:
         # the compiled scene's (u, v)s and triangles as views of these arrays (SceneRenderer
         # swaps them in: one copy of each per-triangle array in memory)
         self.uvs_view = uv_records[:, _UV : _UV + 6].reshape(-1, 3, 2)
-        buffers = _buffer_arrays(cs, uv_records)
+        # the geometric normals (compile_scene makes them on a thread of their own: ~60-90 CPU-ms
+        # on 1.3M triangles) are waited for last, after the triangles' rows: not before the rest
+        buffers = _buffer_arrays(cs, uv_records, normals=False)
         del uv_records
         # one at a time, each array dropped once its buffer holds it (tri_uv_records is made here)
         values: dict = {"tri_verts": None}  # (made last, listed first as before)
         for name in list(buffers):
             array, dtype = buffers.pop(name)
-            assert array is not None  # (every array is made here)
-            values[name] = _buffer(device, array, dtype)
+            values[name] = _buffer(device, array, dtype) if array is not None else None
             del array
         if before_triangles is not None:
             before_triangles(self)
         tri_verts = _vertex_rows(cs.triangles)
         self.triangles_view = tri_verts[..., :3]
         values["tri_verts"] = _buffer(device, tri_verts, np.float32)
+        values["tri_ng"] = _buffer(device, cs.tri_ng, np.float32)
         self.changed: tuple[str, ...] = tuple(values)  # every buffer was uploaded
         self._bind(values, cs)
 
@@ -122,9 +124,10 @@ class SceneBuffers:
 UV_RECORD_PARTS = ("tri_uvs", "triangles", "tangent_rows", "tri_tangents", "tri_colors", "motion_rows")
 
 
-def _buffer_arrays(cs: CompiledScene, uv_records: np.ndarray | None) -> dict[str, tuple[np.ndarray | None, type]]:
+def _buffer_arrays(cs: CompiledScene, uv_records: np.ndarray | None, normals: bool = True) -> dict[str, tuple[np.ndarray | None, type]]:
     """Every buffer's array and element type but the triangles' (`_vertex_rows`), by SCENE_DATA_PARAMS name
-    (``uv_records`` None: the (u, v) records' array is not made)."""
+    (``uv_records`` None: the (u, v) records' array is not made; ``normals`` False: nor the geometric
+    normals', not waited for here: `CompiledScene.tri_ng`)."""
     spheres = cs.spheres if len(cs.spheres) else np.zeros((0, 4), np.float32)
     return {
         "tri_normals": (cs.tri_normals_and_tangents, np.float32),
@@ -135,7 +138,7 @@ def _buffer_arrays(cs: CompiledScene, uv_records: np.ndarray | None) -> dict[str
         "emissions": (cs.emissions, np.float32),
         "lights": (cs.light_buffer, np.float32),
         "light_table": (cs.light_table, np.float32),
-        "tri_ng": (cs.tri_ng, np.float32),
+        "tri_ng": (cs.tri_ng if normals else None, np.float32),
         "tables": (cs.lane_tables, np.float32),
         "tri_uvs": (uv_records, np.float32),
         "texels": (cs.textures.texels, np.float32),
