@@ -19,6 +19,13 @@ setup(
             depends=["worker/bvh/bvh_layout.h", "worker/bvh/bvh_lanes.h"],
             extra_compile_args=["-O3", "-std=c99", "-fno-math-errno"],
         ),
+        # the triangles' geometric normals (worker/scene_compile.py falls back to numpy without it);
+        # no fused multiply-adds: the same roundings as numpy's, so the same bits
+        Extension(
+            "worker._triangle_normals",
+            sources=["worker/_triangle_normals.c"],
+            extra_compile_args=["-O3", "-std=c99", "-fno-math-errno", "-ffp-contract=off"],
+        ),
         # the OBJ reader's scanner (service/scene/meshfile.py falls back to numpy without it)
         Extension(
             "service.scene._objscan",

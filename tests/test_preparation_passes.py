@@ -1,5 +1,6 @@
 """The preparation's faster passes give what the plain ones give: two-thread row halves, the
-mapped prepared-BVH file, the key's two-half hash, the joined constant rows."""
+mapped prepared-BVH file, the key's two-half hash, the joined constant rows and gathered corners,
+the geometric normals in C, the bounds made on first use."""
 
 from __future__ import annotations
 
@@ -12,7 +13,9 @@ import pytest
 
 from worker.bvh import prepared
 from worker.row_halves import MIN_ROWS, in_halves
-from worker.scene_compile import Rows, _joined
+from worker import scene_compile
+from worker.geometry import GeometryBuffers, geometry_bounds
+from worker.scene_compile import Corners, Rows, _joined, face_corners, triangle_normals_numpy
 from worker.zero_copy import ALIGN, map_file
 
 
@@ -85,3 +88,52 @@ def test_joined_rows_of_one_value_equal_the_concatenated_arrays():
     expected = np.concatenate([a, np.tile([7, -1, 2, 5], (3, 1)), np.zeros((2, 4), np.int32), np.full((1, 4), 9)])
     assert np.array_equal(got, expected) and got.dtype == np.int32
     assert chunks == []
+
+
+def test_joined_corners_are_the_gathered_corners_in_place():
+    rng = np.random.default_rng(3)
+    rows = rng.random((MIN_ROWS // 4, 3), np.float32)  # (the gather in two halves past MIN_ROWS faces)
+    faces = rng.integers(0, len(rows), (MIN_ROWS + 5, 3))
+    small = rng.random((2, 3, 3), np.float32)
+    chunks = [small, Corners(rows, faces), Corners(rows, faces[:7])]
+    got = _joined(chunks, (3, 3), np.float32)
+    assert got.tobytes() == np.concatenate([small, rows[faces], rows[faces[:7]]]).tobytes()
+    assert chunks == []
+    lone = _joined([Corners(rows, faces)], (3, 3), np.float32)
+    assert lone.tobytes() == face_corners(rows, faces, aligned=True).tobytes()
+    with pytest.raises(IndexError, match="out of bounds"):
+        _joined([small, Corners(rows, faces + len(rows))], (3, 3), np.float32)
+
+
+@pytest.mark.skipif(scene_compile._triangle_normals is None, reason="worker/_triangle_normals.c is not built")
+def test_the_geometric_normals_in_c_are_numpys_bits():
+    rng = np.random.default_rng(4)
+    tris = rng.standard_normal((50_000, 3, 3)).astype(np.float32)
+    tris[1] = tris[1, 0]  # degenerate: a point, then a line; zeros; tiny and huge coordinates; negative zeros
+    tris[2, 2] = tris[2, 1]
+    tris[3] = 0
+    tris[4] *= np.float32(1e-30)
+    tris[5] *= np.float32(1e18)
+    tris[6] = -0.0
+    tri_normals = np.zeros((len(tris), 3, 4), np.float32)
+    tri_normals[::3, 0, 3] = 1
+    got = scene_compile.triangle_normals(tris, tri_normals)
+    want = triangle_normals_numpy(tris, tri_normals)
+    assert got.dtype == np.float32 and got.shape == (len(tris), 4)
+    assert np.array_equal(got.view(np.uint32), want.view(np.uint32))
+    assert np.allclose(np.linalg.norm(got[7:, :3], axis=1), 1, atol=1e-6) and np.array_equal(got[1], [0, 0, 1, 0])
+    with pytest.raises(ValueError, match="rows"):
+        scene_compile._triangle_normals.fill(tris, tri_normals[:-1], np.zeros((len(tris), 4), np.float32))
+
+
+def test_the_bounds_are_made_on_first_use_from_the_device_copy():
+    rng = np.random.default_rng(5)
+    tris = rng.random((100, 3, 3), np.float32)
+    geo = GeometryBuffers.build(tris, np.zeros((0, 4), np.float32))
+    assert callable(geo.bounds_made)  # (not made by the build)
+    rows = np.zeros((100, 3, 4), np.float32)  # the device's (n, 3, 4) rows, w unused
+    rows[..., :3] = tris
+    geo.bounds_from(rows[..., :3], np.zeros((0, 4), np.float32))
+    del tris
+    assert np.array_equal(geo.bounds, geometry_bounds(rows[..., :3].copy(), np.zeros((0, 4), np.float32)))
+    assert not callable(geo.bounds_made)

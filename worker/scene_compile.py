@@ -66,6 +66,11 @@ from .tessellation.terrain import tessellate_terrain
 from .texture_atlas import TextureAtlas
 from .zero_copy import aligned_empty, aligned_zeros, is_aligned
 
+try:  # the geometric normals in C (setup.py builds it; `triangle_normals` falls back to numpy)
+    from . import _triangle_normals  # type: ignore[attr-defined]
+except ImportError:  # pragma: no cover - a source tree without the built extension
+    _triangle_normals = None
+
 try:  # the alias table's loop in C (worker/bvh/_refit.c); the same loop in Python without it
     from .bvh._refit import alias_fill as _compiled_alias_fill
 except ImportError:  # (not built, or an extension built before it had alias_fill)
@@ -445,7 +450,18 @@ def lane_tables(
 
 def triangle_normals(triangles: np.ndarray, tri_normals: np.ndarray) -> np.ndarray:
     """(n, 4) float32: each triangle's unit geometric normal (the side its winding faces), w = 1
-    where it has shading normals. Degenerate triangles get (0, 0, 1)."""
+    where it has shading normals. Degenerate triangles get (0, 0, 1). In C where the extension
+    is built (worker/_triangle_normals.c: the same double arithmetic, the same bits, ~6x faster),
+    else `triangle_normals_numpy`."""
+    if _triangle_normals is not None:
+        out = aligned_empty((len(triangles), 4), np.float32)
+        _triangle_normals.fill(np.ascontiguousarray(triangles, np.float32), np.ascontiguousarray(tri_normals, np.float32), out)
+        return out
+    return triangle_normals_numpy(triangles, tri_normals)
+
+
+def triangle_normals_numpy(triangles: np.ndarray, tri_normals: np.ndarray) -> np.ndarray:
+    """`triangle_normals` in numpy (what the C extension computes, and where it is not built)."""
     out = aligned_zeros((len(triangles), 4), np.float32)
     # CHUNK_TRIANGLES at a time: the float64 temporaries (~110 bytes a triangle) stay a few MB
     for at in range(0, len(triangles), CHUNK_TRIANGLES):
