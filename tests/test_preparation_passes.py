@@ -11,10 +11,10 @@ import threading
 import numpy as np
 import pytest
 
-from worker.bvh import prepared
-from worker.row_halves import MIN_ROWS, in_halves
 from worker import scene_compile
+from worker.bvh import prepared
 from worker.geometry import GeometryBuffers, geometry_bounds
+from worker.row_halves import MIN_ROWS, in_halves
 from worker.scene_compile import Corners, Rows, _joined, face_corners, triangle_normals_numpy
 from worker.zero_copy import ALIGN, map_file
 

@@ -830,7 +830,7 @@ def compile_scene(
         # (each row's product is its own), a third of the arithmetic and no (n, 3, 3) float64 copy.
         world_v = transform_points(matrix, verts)
         # (gathered into the joined triangles: `_joined`)
-        world32 = Corners(world_v.astype(np.float32), faces)
+        corners = Corners(world_v.astype(np.float32), faces)
         nrm4: np.ndarray | int = len(faces)  # without shading normals: zero rows, never written (_joined)
         normals = None
         if vnrms is not None:
@@ -840,14 +840,14 @@ def compile_scene(
                 normals = -normals
             nrm4[..., :3] = normals
             nrm4[..., 3] = 1.0
-        world = world32  # (n, 3, 3) float32 once joined
+        world = corners  # (n, 3, 3) float32 once joined
         if isinstance(shape, (Rectangle, Quad, Box)):
             # _QUAD_TRIS: (p0, p1, p2), (p0, p2, p3); swapped winding: (p0, p2, p1), (p0, p3, p2),
             # the same form with the triangles' roles exchanged
             j = n_tris + 2 * np.arange(len(world) // 2)
             pair_chunks.append(np.stack([j + 1, j] if flip else [j, j + 1], 1))
         n_tris += len(world)
-        tri_chunks.append(world32)
+        tri_chunks.append(corners)
         tangents = None
         if needs_tangents(models[mat]):
             corner_uvs = uvs if uvs is not None else np.zeros((len(faces), 3, 2), np.float32)
@@ -859,7 +859,7 @@ def compile_scene(
         # rows of one value each, written once: into the joined array (`_joined`)
         info_chunks.append(Rows(len(world), (mat, -1, emission, flags | (PRIM_FLAG_VERTEX_COLOR if colors is not None else 0))))
         owner_chunks.append(Rows(len(world), si))
-        del world, world32, world_v, nrm4, normals, uvs, verts, faces, vnrms  # the chunks hold what is kept
+        del world, corners, world_v, nrm4, normals, uvs, verts, faces, vnrms  # the chunks hold what is kept
 
     # each joined array's chunks let go before the next is joined: a mesh scene's peak memory
     chunk_lengths = [len(c) for c in tri_chunks]
