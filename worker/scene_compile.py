@@ -66,6 +66,11 @@ from .tessellation.terrain import tessellate_terrain
 from .texture_atlas import TextureAtlas
 from .zero_copy import aligned_empty, aligned_zeros, is_aligned
 
+try:  # the geometric normals in C (setup.py builds it; `triangle_normals` falls back to numpy)
+    from . import _triangle_normals  # type: ignore[attr-defined]
+except ImportError:  # pragma: no cover - a source tree without the built extension
+    _triangle_normals = None
+
 try:  # the alias table's loop in C (worker/bvh/_refit.c); the same loop in Python without it
     from .bvh._refit import alias_fill as _compiled_alias_fill
 except ImportError:  # (not built, or an extension built before it had alias_fill)
@@ -445,7 +450,18 @@ def lane_tables(
 
 def triangle_normals(triangles: np.ndarray, tri_normals: np.ndarray) -> np.ndarray:
     """(n, 4) float32: each triangle's unit geometric normal (the side its winding faces), w = 1
-    where it has shading normals. Degenerate triangles get (0, 0, 1)."""
+    where it has shading normals. Degenerate triangles get (0, 0, 1). In C where the extension
+    is built (worker/_triangle_normals.c: the same double arithmetic, the same bits, ~6x faster),
+    else `triangle_normals_numpy`."""
+    if _triangle_normals is not None:
+        out = aligned_empty((len(triangles), 4), np.float32)
+        _triangle_normals.fill(np.ascontiguousarray(triangles, np.float32), np.ascontiguousarray(tri_normals, np.float32), out)
+        return out
+    return triangle_normals_numpy(triangles, tri_normals)
+
+
+def triangle_normals_numpy(triangles: np.ndarray, tri_normals: np.ndarray) -> np.ndarray:
+    """`triangle_normals` in numpy (what the C extension computes, and where it is not built)."""
     out = aligned_zeros((len(triangles), 4), np.float32)
     # CHUNK_TRIANGLES at a time: the float64 temporaries (~110 bytes a triangle) stay a few MB
     for at in range(0, len(triangles), CHUNK_TRIANGLES):
@@ -521,6 +537,12 @@ def face_corners(rows: np.ndarray, faces: np.ndarray, aligned: bool = False) -> 
     if not aligned:
         return np.take(rows, faces, axis=0)
     out = aligned_empty((*faces.shape, *rows.shape[1:]), rows.dtype)
+    _gather_into(out, rows, faces)
+    return out
+
+
+def _gather_into(out: np.ndarray, rows: np.ndarray, faces: np.ndarray) -> None:
+    """``out[:] = rows[faces]`` (`face_corners`'s values and IndexError), with no temporary."""
     # np.take into ``out`` copies through a temporary unless it may wrap: the range is checked
     # here instead (fancy indexing's: -len <= i < len; a negative index counts from the end)
     if faces.size and (int(faces.max()) >= len(rows) or int(faces.min()) < -len(rows)):
@@ -532,7 +554,20 @@ def face_corners(rows: np.ndarray, faces: np.ndarray, aligned: bool = False) -> 
         np.take(rows, faces[part], axis=0, out=out[part], mode="wrap")
 
     in_halves(len(faces), gather)
-    return out
+
+
+@dataclass
+class Corners:
+    """A chunk for `_joined`: ``rows[faces]`` (`face_corners`), gathered straight into the joined
+    array, not into an array of its own that the join copies (the triangles of a mesh among other
+    shapes: 47 MB on the 1.3M statue). Until then it holds the (v, ...) rows and (n, 3) faces,
+    less than the (n, 3, ...) corners would take (a mesh has about half as many vertices as triangles)."""
+
+    rows: np.ndarray
+    faces: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.faces)
 
 
 def _shape_mesh(shape, assets: AssetSource, scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
@@ -619,11 +654,13 @@ def _joined(chunks: list, row_shape: tuple, dtype) -> np.ndarray:
     """np.concatenate(chunks) into a new aligned array (worker/zero_copy.py: a device buffer
     can be made over it without a copy); the list is emptied as its chunks are copied. A chunk
     may be an int instead: that many rows of zeros, never written (their pages take no RAM:
-    `aligned_zeros`), or `Rows`: rows of one value."""
+    `aligned_zeros`), `Rows`: rows of one value, or `Corners`: gathered into place."""
     if len(chunks) == 1 and isinstance(chunks[0], np.ndarray):  # a scene of one shape: its array, when already as wanted
         only = chunks[0]
         if only.dtype == dtype and only.shape[1:] == row_shape and is_aligned(only):
             return chunks.pop()
+    if any(isinstance(c, Corners) and (c.rows.dtype != dtype or c.rows.shape[1:] != row_shape[1:]) for c in chunks):
+        raise TypeError("a Corners chunk's rows are not the joined array's type")
     rows = [c if isinstance(c, int) else c.n if isinstance(c, Rows) else len(c) for c in chunks]
     make = aligned_zeros if any(isinstance(c, int) for c in chunks) else aligned_empty
     out = make((sum(rows), *row_shape), dtype)
@@ -633,6 +670,8 @@ def _joined(chunks: list, row_shape: tuple, dtype) -> np.ndarray:
         n = c if isinstance(c, int) else c.n if isinstance(c, Rows) else len(c)
         if isinstance(c, Rows):
             out[at : at + n] = c.value
+        elif isinstance(c, Corners):
+            _gather_into(out[at : at + n], c.rows, c.faces)
         elif not isinstance(c, int):
             out[at : at + n] = c
         at += n
@@ -712,7 +751,7 @@ def compile_scene(
             return named[m]
         return add_record(m, f"shapes[{si}].material")
 
-    tri_chunks: list[np.ndarray] = []
+    tri_chunks: list[np.ndarray | Corners] = []
     uv_chunks: list[np.ndarray | int] = []  # an int: that many zero rows (a mesh without (u, v)s)
     info_chunks: list[np.ndarray | Rows] = []
     owner_chunks: list[np.ndarray | Rows] = []
@@ -790,7 +829,8 @@ def compile_scene(
         # Per vertex, then gathered per corner: the same values as transforming every corner
         # (each row's product is its own), a third of the arithmetic and no (n, 3, 3) float64 copy.
         world_v = transform_points(matrix, verts)
-        world32 = face_corners(world_v.astype(np.float32), faces, aligned=True)
+        # (gathered into the joined triangles: `_joined`)
+        corners = Corners(world_v.astype(np.float32), faces)
         nrm4: np.ndarray | int = len(faces)  # without shading normals: zero rows, never written (_joined)
         normals = None
         if vnrms is not None:
@@ -800,14 +840,14 @@ def compile_scene(
                 normals = -normals
             nrm4[..., :3] = normals
             nrm4[..., 3] = 1.0
-        world = world32  # (n, 3, 3) float32
+        world = corners  # (n, 3, 3) float32 once joined
         if isinstance(shape, (Rectangle, Quad, Box)):
             # _QUAD_TRIS: (p0, p1, p2), (p0, p2, p3); swapped winding: (p0, p2, p1), (p0, p3, p2),
             # the same form with the triangles' roles exchanged
             j = n_tris + 2 * np.arange(len(world) // 2)
             pair_chunks.append(np.stack([j + 1, j] if flip else [j, j + 1], 1))
         n_tris += len(world)
-        tri_chunks.append(world32)
+        tri_chunks.append(corners)
         tangents = None
         if needs_tangents(models[mat]):
             corner_uvs = uvs if uvs is not None else np.zeros((len(faces), 3, 2), np.float32)
@@ -819,7 +859,7 @@ def compile_scene(
         # rows of one value each, written once: into the joined array (`_joined`)
         info_chunks.append(Rows(len(world), (mat, -1, emission, flags | (PRIM_FLAG_VERTEX_COLOR if colors is not None else 0))))
         owner_chunks.append(Rows(len(world), si))
-        del world, world32, world_v, nrm4, normals, uvs, verts, faces, vnrms  # the chunks hold what is kept
+        del world, corners, world_v, nrm4, normals, uvs, verts, faces, vnrms  # the chunks hold what is kept
 
     # each joined array's chunks let go before the next is joined: a mesh scene's peak memory
     chunk_lengths = [len(c) for c in tri_chunks]
