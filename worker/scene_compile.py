@@ -76,8 +76,8 @@ LIGHT_TRIANGLE, LIGHT_SPHERE, LIGHT_POINT, LIGHT_ENVIRONMENT, LIGHT_SPOT, LIGHT_
     lights.TYPES[f"LIGHT_{t}"] for t in ("TRIANGLE", "SPHERE", "POINT", "ENVIRONMENT", "SPOT", "DIRECTIONAL", "DISK")
 )
 CAMERA_CODES = cameras.TYPES.values
-PRIM_FLAG_EMIT_TWO_SIDED, PRIM_FLAG_FLIPPED, PRIM_FLAG_TEXTURED = (
-    scene_records.PRIM_FLAGS[f"PRIM_FLAG_{f}"] for f in ("EMIT_TWO_SIDED", "FLIPPED", "TEXTURED")
+PRIM_FLAG_EMIT_TWO_SIDED, PRIM_FLAG_FLIPPED, PRIM_FLAG_TEXTURED, PRIM_FLAG_BACK_MATERIAL = (
+    scene_records.PRIM_FLAGS[f"PRIM_FLAG_{f}"] for f in ("EMIT_TWO_SIDED", "FLIPPED", "TEXTURED", "BACK_MATERIAL")
 )
 PRIM_FLAG_ELLIPSOID = scene_records.PRIM_FLAGS["PRIM_FLAG_ELLIPSOID"]
 PRIM_FLAG_VERTEX_COLOR = scene_records.PRIM_FLAGS["PRIM_FLAG_VERTEX_COLOR"]
@@ -680,8 +680,18 @@ def compile_scene(
 
     coats: list[RoughCoat] = []  # the rough plastics' coat tables, one per distinct coat
     coat_of: list[int] = []  # each record's coat table, or -1
+    with_back: set[int] = set()  # the records followed by their back face's (PRIM_FLAG_BACK_MATERIAL)
 
     def add_record(m, where: str) -> int:
+        """The index of material m's record (a two_sided with a back: the front's; the back's is the next)."""
+        if isinstance(m, TwoSided) and m.back is not None:
+            front = add_face_record(m.model_copy(update={"back": None}), where)
+            add_face_record(TwoSided(bsdf=m.back), f"{where}.back")  # shaded as its front: the frame turned to the viewer
+            with_back.add(front)
+            return front
+        return add_face_record(m, where)
+
+    def add_face_record(m, where: str) -> int:
         inner, inner_where = (m.bsdf, f"{where}.bsdf") if isinstance(m, TwoSided) else (m, where)
         coat = rough_plastic_coat(inner) if isinstance(inner, RoughPlastic) else None
         rec = material_record(m, coat)
@@ -733,7 +743,8 @@ def compile_scene(
         mat = material_index(shape, si)
         emission = -1
         flags = PRIM_FLAG_EMIT_TWO_SIDED if shape.emission_two_sided else 0
-        flags |= PRIM_FLAG_TEXTURED if textured[mat] else 0
+        flags |= PRIM_FLAG_TEXTURED if textured[mat] or (mat in with_back and textured[mat + 1]) else 0
+        flags |= PRIM_FLAG_BACK_MATERIAL if mat in with_back else 0
         if shape.is_emitter() and shape.emission is not None:
             emission = len(emissions)
             emissions.append(shape.emission)
@@ -809,7 +820,7 @@ def compile_scene(
         n_tris += len(world)
         tri_chunks.append(world32)
         tangents = None
-        if needs_tangents(models[mat]):
+        if needs_tangents(models[mat]) or (mat in with_back and needs_tangents(models[mat + 1])):
             corner_uvs = uvs if uvs is not None else np.zeros((len(faces), 3, 2), np.float32)
             tangents = given_tangents if given_tangents is not None else vertex_tangents(face_corners(world_v, faces), normals, corner_uvs)
         tan_chunks.append(tangents)

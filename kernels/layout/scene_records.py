@@ -27,12 +27,14 @@ PRIM_FLAGS = Constants(
         "PRIM_FLAG_VERTEX_COLOR": 16,
         "PRIM_FLAG_DISK": 32,
         "PRIM_FLAG_MOVING": 64,
+        "PRIM_FLAG_BACK_MATERIAL": 128,
     },
     "primitive flags: emission two-sided, normals flipped (spheres), textured material (the hit computes its (u, v)), "
     "an ellipsoid (a sphere record whose hit (u, v) is its world normal, octahedral), vertex colours (a mesh's "
     "`colors`: the hit interpolates them and they multiply the base colour), a disk (the triangle's interpolated (u, v) "
     "are the disk's local (x, y): the hit turns them into its polar (u, v)), a triangle that moves while the shutter is "
-    "open (its normals are turned to the ray's time by its shape's motion rows, TRI_UV.motion)",
+    "open (its normals are turned to the ray's time by its shape's motion rows, TRI_UV.motion), a material with a back "
+    "face's material (a two_sided with `back`: its record follows the front one's, the hit takes it from behind)",
 )
 
 PRIM_INFO = packed("PrimInfo", "PRIM_INFO", [("material", "int", 1), ("light", "int", 1), ("emission", "int", 1), ("flags", "int", 1)])

@@ -33,6 +33,7 @@
 // material (the hit computes its (u, v)), bit 4 vertex colours (a mesh's `colors`: the hit
 // interpolates them; they multiply the base colour, material_apply_texture), bit 5 a disk (its
 // triangle's (u, v) are the local (x, y), turned into the disk's polar (u, v): textures/texture_lookup.cl disk_uv)
+// (bit 6 a moving triangle, bit 7 a material with a back face's material after it: PRIM_FLAG_BACK_MATERIAL)
 //
 // Lane-generic (core/lanes.cl): a Surface holds one hit or a packet's.
 #ifndef SCENE_SCENE_DATA_CL
@@ -174,7 +175,10 @@ inline Surface surface_at_hit(const SceneData* sd, lv3 o, lv3 d, lf t, lf u, lf 
         info.z = sph ? si.z : info.z;
         info.w = sph ? si.w : info.w;
     }
-    s.material = info.x;
+    // a two_sided with a back face's material (PRIM_FLAG_BACK_MATERIAL): its record follows the front one's
+    // (worker/scene_compile.py add_record), flagged two-sided, so a ray that meets the back face shades it as a front
+    const li back = ((info.w & PRIM_FLAG_BACK_MATERIAL) != 0) & (v3_dot(d, s.ng) > 0.0f);
+    s.material = back ? info.x + 1 : info.x;
     s.light = info.y;
     s.emission = info.z;
     s.flags = info.w;

@@ -546,7 +546,9 @@ def vertical_fov(fov: float, axis: str, width: int, height: int, sensor: Obj) ->
 def _bitmap_textured(material, materials: dict) -> bool:
     """Whether the material has an image texture (a checkerboard reads Mitsuba's (u, v) as clfarm does)."""
     m = _surface_of(material, materials)
-    return any(isinstance(m.get(k), dict) and m[k].get("type") == "image" for k in IMAGE_FIELDS)
+    whole = materials.get(material, {}) if isinstance(material, str) else material
+    faces = [m, whole["back"]] if whole.get("type") == "two_sided" and "back" in whole else [m]  # a back face's too
+    return any(isinstance(f.get(k), dict) and f[k].get("type") == "image" for f in faces for k in IMAGE_FIELDS)
 
 
 IMAGE_FIELDS = ("reflectance", "kd", "diffuse_reflectance", "normal_map", "opacity", "roughness_texture")

@@ -149,6 +149,8 @@ def normal_map(obj: Obj, m: dict, ctx, texture) -> dict:
         ctx.warn(obj, "a second normal map around the same BSDF: the inner one kept")
         return m
     target["normal_map"] = data_texture(tex, ctx, texture)
+    if m.get("type") == "two_sided" and "back" in m and "normal_map" not in m["back"]:
+        m["back"]["normal_map"] = target["normal_map"]  # Mitsuba's normalmap turns both faces' frames
     ctx.warn(
         obj,
         "the tangent frame: clfarm's per-vertex tangents (MikkTSpace convention, its bitangent flipped on mirrored uvs) "

@@ -381,12 +381,25 @@ def _nested(obj: Obj) -> Obj:
 WRAPPABLE = ("rough_conductor", "rough_plastic", "plastic", "gltf_pbr")  # clfarm's two_sided wraps these; diffuse/blinn_phong have a flag
 
 
+REFLECTIVE = ("diffuse", "mirror", "conductor", "rough_conductor", "rough_plastic", "plastic")
+"""The clfarm types of the BSDFs Mitsuba's twosided takes (it refuses a transmitting one): two_sided's faces."""
+
+
+def _face(obj: Obj, ctx: Context) -> dict:
+    """One face of a twosided with two BSDFs: a reflective clfarm material (its own sides are the wrapper's)."""
+    m = bsdf(obj, ctx)
+    if m["type"] not in REFLECTIVE:
+        raise ImportRefused(f"{obj.label()}: a twosided face must only reflect (Mitsuba's twosided refuses '{obj.type}' too)")
+    m.pop("two_sided", None)
+    return m
+
+
 def _two_sided(obj: Obj, ctx: Context) -> dict:
     inner = obj.children_of("bsdf")
-    if len(inner) == 2:
-        ctx.warn(obj, "a different BSDF on each side: the front one is used on both")
-    if not inner:
-        raise ImportRefused(f"{obj.label()}: needs a nested <bsdf>")
+    if len(inner) > 2 or not inner:
+        raise ImportRefused(f"{obj.label()}: needs one or two nested <bsdf> (it has {len(inner)})")
+    if len(inner) == 2:  # Mitsuba's front and back BSDFs: clfarm's two_sided with a back face's material
+        return {"type": "two_sided", "bsdf": _face(inner[0], ctx), "back": _face(inner[1], ctx)}
     m = bsdf(inner[0], ctx)
     if "two_sided" in m:
         m["two_sided"] = True

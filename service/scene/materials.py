@@ -32,8 +32,10 @@
                    roughness_texture, the smooth coat's 1 − F).
 * ``gltf_pbr``     glTF 2.0's metallic-roughness model (base colour, metallic, roughness,
                    F0 = 0.04 for the dielectric part).
-* ``two_sided``    a wrapper: its ``bsdf`` (rough_conductor, rough_plastic, plastic or gltf_pbr) shaded
-                   on the back face as on the front.
+* ``two_sided``    a wrapper: its ``bsdf`` (a material that only reflects) shaded on the back face as on
+                   the front, or, with ``back``, another material on the back face (Mitsuba's twosided
+                   with two BSDFs; the worker stores the back one's record after the front one's and the
+                   hit takes it where the ray meets the back face: kernels/scene/scene_data.cl).
 
 Roughness. The microfacet materials take a perceptual ``roughness`` r with GGX
 α = r² (glTF 2.0, Disney), or the distribution's own ``alpha`` (Mitsuba's
@@ -106,9 +108,10 @@ MAP_FIELDS = ("normal_map", "opacity", "roughness_texture", "metallic_roughness_
 
 def material_textures(m) -> list[tuple[tuple[str, ...], Texture]]:
     """(key path inside the material, texture) of every texture of material m: its
-    colour texture (``textures()``), its maps, and a two_sided wrapper's bsdf's."""
+    colour texture (``textures()``), its maps, and a two_sided wrapper's bsdf's and back's."""
     if isinstance(m, TwoSided):
-        return [(("bsdf", *k), t) for k, t in material_textures(m.bsdf)]
+        back = [] if m.back is None else [(("back", *k), t) for k, t in material_textures(m.back)]
+        return [(("bsdf", *k), t) for k, t in material_textures(m.bsdf)] + back
     out = [((f,), t) for f, t in getattr(m, "textures", dict)().items()]
     return out + [((f,), t) for f, t in getattr(m, "map_textures", dict)().items()]
 
@@ -475,11 +478,33 @@ class GltfPbr(SurfaceMaps):
     )
 
 
+Reflective = Annotated[
+    Diffuse | BlinnPhong | Mirror | Conductor | RoughConductor | RoughPlastic | Plastic | GltfPbr, Field(discriminator="type")
+]
+"""The materials a two_sided wrapper takes (on either face): the ones that only reflect."""
+
+
 class TwoSided(ContractModel):
-    type: Literal["two_sided"] = Field(default="two_sided", description="`two_sided`: shades its `bsdf`'s back face as the front")
-    bsdf: Annotated[RoughConductor | RoughPlastic | Plastic | GltfPbr, Field(discriminator="type")] = Field(
-        description="the one-sided material to wrap: rough_conductor, rough_plastic, plastic or gltf_pbr"
+    type: Literal["two_sided"] = Field(
+        default="two_sided",
+        description="`two_sided`: shades its `bsdf`'s back face as the front, or the back face with `back` (Mitsuba's "
+        "twosided with two BSDFs)",
     )
+    bsdf: Reflective = Field(
+        description="the material to wrap (one that only reflects: diffuse, blinn_phong, mirror, conductor, rough_conductor, "
+        "rough_plastic, plastic or gltf_pbr), shaded on both faces, or on the front face where `back` is set"
+    )
+    back: Reflective | None = Field(
+        default=None,
+        description="the back face's material, shaded there as if it were its front (the shading frame turned to the "
+        "viewer); none: `bsdf` on both faces. No opacity: the cut-out is `bsdf`'s",
+    )
+
+    @model_validator(mode="after")
+    def _back_takes_no_opacity(self):
+        if self.back is not None and self.back.opacity is not None:
+            raise ValueError("back.opacity: a cut-out is the front material's (set bsdf.opacity)")
+        return self
 
 
 NEW_TYPES = ("rough_conductor", "rough_dielectric", "thin_dielectric", "rough_plastic", "plastic", "gltf_pbr", "two_sided", "phong")

@@ -140,9 +140,9 @@ class Scene(ContractModel):
             if s.type != "disk":
                 continue
             m = self.material_of(i)
-            inner = getattr(m, "bsdf", m)  # a two_sided wrapper's material
+            faces = [getattr(m, "bsdf", m), getattr(m, "back", None)]  # a two_sided wrapper's materials
             for name in ("normal_map", "opacity"):
-                if getattr(inner, name, None) is not None or getattr(m, name, None) is not None:
+                if any(getattr(f, name, None) is not None for f in faces) or getattr(m, name, None) is not None:
                     out.append(((f"shapes[{i}].material",), f"a disk's material takes no {name} (yet)"))
         return out
 
@@ -162,9 +162,11 @@ class Scene(ContractModel):
         ]
         # a two_sided wrapper (refused whole where NEW_TYPES are) of a type bdpt refuses: named by its bsdf
         out += [
-            ((f"{loc}.bsdf",), f"integrator.type {self.integrator.type}: {m.bsdf.type} is not supported (use integrator.type path)")
+            ((f"{loc}.{face}",), f"integrator.type {self.integrator.type}: {inner.type} is not supported (use integrator.type path)")
             for loc, m in where
-            if m.type == "two_sided" and m.type not in refused and m.bsdf.type in refused
+            if m.type == "two_sided" and m.type not in refused
+            for face, inner in (("bsdf", m.bsdf), ("back", m.back))
+            if inner is not None and inner.type in refused
         ]
         out += [
             (
