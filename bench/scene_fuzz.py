@@ -19,7 +19,11 @@ gaussian filter; the path integrator with random max_depth and rr_depth. Seeds f
 each round's plugins (docs/fuzz-references.md has the table); the fourth (4000+) goes past what is exact on
 purpose: bitmaps and checkerboards on cubes and spheres, OBJs without normals (with and without face_normals),
 with per-corner vt/vn indices unlike v and with every face's winding turned, Mitsuba's twosided with two BSDFs,
-and two to four emitters of different kinds. ``--only 3,7`` reruns scenes by index.
+and two to four emitters of different kinds. The fifth (5000+): Mitsuba's twosided with two reflective BSDFs on
+every shape (open rectangles and disks too, their back faces seen), anisotropic roughconductors (alpha_u, alpha_v),
+normalmaps on flat faces (rectangles, the prism PLY), to_uv scales with u and v apart, envmaps turned about a random
+axis, directional, point and spot at once, area emitters on objects more often, orthographic cameras, portrait
+and 5:3 films, max_depth 1, 2 and -1 more often. ``--only 3,7`` reruns scenes by index.
 """
 
 from __future__ import annotations
@@ -49,6 +53,7 @@ class Draft:
     wide: bool = False  # the second round's plugins and parameters too (seeds from 2000: `generate`)
     wider: bool = False  # and the third's (seeds from 3000): camera roll, shared materials by id, tent filters, emitters by to_world
     widest: bool = False  # and the fourth's (seeds from 4000): textured cubes and spheres, OBJ variants, two-BSDF twosided, 2-4 emitters
+    fifth: bool = False  # and the fifth's (seeds from 5000): two-BSDF twosided on open shapes, anisotropy, normal maps, ...
     notes: list[str] = field(default_factory=list)
 
     def u(self, lo: float, hi: float) -> float:
@@ -155,6 +160,15 @@ def texture_image(rng: np.random.Generator) -> np.ndarray:
     return (img * rng.uniform(0.7, 1.0, 3)).astype(np.float32)
 
 
+def normal_map_image(rng: np.random.Generator) -> np.ndarray:
+    """A 16×16 tangent-space normal map (RGB = (n + 1)/2, linear): bands tilted along u and v by a random slope."""
+    y, x = np.mgrid[0:16, 0:16] / 15.0
+    a, b = rng.uniform(-0.6, 0.6, 2)
+    n = np.stack([a * np.sin(2 * np.pi * x), b * np.cos(2 * np.pi * y), np.ones_like(x)], axis=-1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    return ((n + 1) / 2).astype(np.float32)
+
+
 def sky_image(rng: np.random.Generator) -> np.ndarray:
     """A 32×16 latitude-longitude sky: a gradient plus a soft bright patch."""
     h, w = 16, 32
@@ -189,17 +203,19 @@ def texture(d: Draft, name: str) -> str:
         filt = d.pick(("bilinear", "nearest"))
         wrap = d.pick(("repeat", "mirror", "clamp"))
         s = d.u(1, 2.5)
+        sv = s if not (d.fifth and d.chance(0.5)) else d.u(0.5, 3)  # the fifth round: u and v scaled apart
         shift = f'<translate x="{d.u(-0.5, 0.5):.3g}" y="{d.u(-0.5, 0.5):.3g}"/>' if d.wide and d.chance(0.5) else ""
         return (
             f'<texture type="bitmap" name="{name}"><string name="filename" value="tex.png"/>'
             f'<string name="filter_type" value="{filt}"/><string name="wrap_mode" value="{wrap}"/>'
-            f'<transform name="to_uv"><scale x="{s:.3g}" y="{s:.3g}"/>{shift}</transform></texture>'
+            f'<transform name="to_uv"><scale x="{s:.3g}" y="{sv:.3g}"/>{shift}</transform></texture>'
         )
     s = int(d.rng.integers(2, 6))
+    sv = s if not (d.fifth and d.chance(0.5)) else int(d.rng.integers(1, 7))
     shift = f'<translate x="{d.u(-0.5, 0.5):.3g}" y="{d.u(-0.5, 0.5):.3g}"/>' if d.wide and d.chance(0.5) else ""
     return (
         f'<texture type="checkerboard" name="{name}"><rgb name="color0" value="{_colour(d)}"/>'
-        f'<rgb name="color1" value="{_colour(d)}"/><transform name="to_uv"><scale x="{s}" y="{s}"/>{shift}</transform></texture>'
+        f'<rgb name="color1" value="{_colour(d)}"/><transform name="to_uv"><scale x="{s}" y="{sv}"/>{shift}</transform></texture>'
     )
 
 
@@ -211,8 +227,11 @@ def metal(d: Draft) -> str:
     return f'<rgb name="eta" value="{_rgb(eta)}"/><rgb name="k" value="{_rgb(k)}"/>'
 
 
-def rough(d: Draft, shape: str, textured: bool = True) -> str:
+def rough(d: Draft, shape: str, textured: bool = True, anisotropic: bool = False) -> str:
     dist = d.pick(("beckmann", "ggx"))
+    if anisotropic and d.fifth and d.chance(0.35):  # alpha_u != alpha_v (roughconductor; docs/import.md: the tangent warns)
+        d.notes.append("aniso")
+        return f'<string name="distribution" value="{dist}"/><float name="alpha_u" value="{d.u(0.05, 0.2):.3g}"/><float name="alpha_v" value="{d.u(0.3, 0.6):.3g}"/>'
     if d.wide and shape in UV_SHAPES and d.chance(0.2) and textured:  # a checkerboard alpha (docs/import.md: exact)
         a0, a1 = d.u(0.05, 0.2), d.u(0.3, 0.6)
         alpha = (
@@ -251,7 +270,7 @@ def bsdf(d: Draft, shape: str) -> str:
     elif kind == "conductor":
         body = f'<bsdf type="conductor">{metal(d)}{tint(d, "specular_reflectance")}</bsdf>'
     elif kind == "roughconductor":
-        body = f'<bsdf type="roughconductor">{metal(d)}{rough(d, shape)}{tint(d, "specular_reflectance")}</bsdf>'
+        body = f'<bsdf type="roughconductor">{metal(d)}{rough(d, shape, anisotropic=True)}{tint(d, "specular_reflectance")}</bsdf>'
     elif kind == "dielectric":
         body = f'<bsdf type="dielectric">{ior(d)}</bsdf>'
     elif kind == "roughdielectric":
@@ -265,13 +284,39 @@ def bsdf(d: Draft, shape: str) -> str:
             f'<bsdf type="{kind}"><rgb name="diffuse_reflectance" value="{_colour(d)}"/>'
             f'<boolean name="nonlinear" value="{nl}"/>{ior(d)}{extra}{tint(d, "specular_reflectance")}</bsdf>'
         )
-    if kind == "diffuse" and d.widest and d.chance(0.3):  # Mitsuba's twosided with a BSDF for each side
+    reflective = ("diffuse", "conductor", "roughconductor", "plastic", "roughplastic")
+    if d.fifth and kind in reflective and d.chance(0.7 if shape in ("rectangle", "disk") else 0.3):
+        # Mitsuba's twosided with two BSDFs, on open shapes too (their back faces seen): any reflective pair
+        back = face_bsdf(d, shape, d.pick(reflective))
+        body = f'<bsdf type="twosided">{body}{back}</bsdf>'
+        d.notes.append(f"two-bsdfs({back.split(chr(34))[1]})")
+    elif kind == "diffuse" and d.widest and d.chance(0.3):  # Mitsuba's twosided with a BSDF for each side
         body = f'<bsdf type="twosided">{body}<bsdf type="diffuse"><rgb name="reflectance" value="{_colour(d)}"/></bsdf></bsdf>'
         d.notes.append("two-bsdfs")
     elif kind in ("diffuse", "conductor", "roughconductor", "plastic", "roughplastic") and d.chance(0.3):
         body = f'<bsdf type="twosided">{body}</bsdf>'
     d.notes.append(f"{shape}:{kind}{'(2s)' if 'twosided' in body else ''}")
+    if d.fifth and shape in ("rectangle", "ply") and d.chance(0.3):  # a normal map on flat faces (exact there)
+        d.files["nrm.png"] = normal_map_image(d.rng)
+        body = (
+            '<bsdf type="normalmap"><texture type="bitmap" name="normalmap"><string name="filename" value="nrm.png"/>'
+            f'<boolean name="raw" value="true"/><string name="filter_type" value="{d.pick(("bilinear", "nearest"))}"/></texture>{body}</bsdf>'
+        )
+        d.notes.append("normalmap")
     return body
+
+
+def face_bsdf(d: Draft, shape: str, kind: str) -> str:
+    """A one-sided reflective BSDF (a twosided's back face): diffuse (RGB or texture), conductor, roughconductor, plastic."""
+    if kind == "diffuse":
+        refl = texture(d, "reflectance") if shape in UV_SHAPES and d.chance(0.4) else f'<rgb name="reflectance" value="{_colour(d)}"/>'
+        return f'<bsdf type="diffuse">{refl}</bsdf>'
+    if kind == "conductor":
+        return f'<bsdf type="conductor">{metal(d)}{tint(d, "specular_reflectance")}</bsdf>'
+    if kind == "roughconductor":
+        return f'<bsdf type="roughconductor">{metal(d)}{rough(d, shape, textured=False, anisotropic=True)}</bsdf>'
+    extra = rough(d, shape, textured=False) if kind == "roughplastic" else ""
+    return f'<bsdf type="{kind}"><rgb name="diffuse_reflectance" value="{_colour(d)}"/>{ior(d)}{extra}</bsdf>'
 
 
 def shape(d: Draft, centre: tuple[float, float, float], size: float) -> str:
@@ -299,7 +344,7 @@ def shape(d: Draft, centre: tuple[float, float, float], size: float) -> str:
             f'<point name="center" x="{centre[0]:.4g}" y="{centre[1]:.4g}" z="{centre[2]:.4g}"/><float name="radius" value="{size:.4g}"/>'
         )
     glow = ""
-    if d.wide and d.chance(0.15):  # the object emits too (an area emitter on it)
+    if d.wide and d.chance(0.25 if d.fifth else 0.15):  # the object emits too (an area emitter on it)
         glow = f'<emitter type="area"><rgb name="radiance" value="{_colour(d, 0.5, 3)}"/></emitter>'
         d.notes.append(f"{kind}:emits")
     material = '<ref id="shared"/>' if d.wider and "shared" in d.files and d.chance(0.5) else None
@@ -345,9 +390,15 @@ def emitter(d: Draft, kind: str) -> str:
         return f'<emitter type="constant"><rgb name="radiance" value="{_colour(d, 0.2, 0.8)}"/></emitter>'
     d.files["sky.exr"] = sky_image(d.rng)
     axis = "y" if not (d.wider and d.chance(0.5)) else d.pick(("x", "z"))
+    turn = f'<rotate {axis}="1" angle="{d.u(0, 360):.1f}"/>'
+    if d.fifth and d.chance(0.6):  # about a random axis, then about y
+        a = d.rng.normal(size=3)
+        a /= np.linalg.norm(a)
+        turn = f'<rotate x="{a[0]:.4f}" y="{a[1]:.4f}" z="{a[2]:.4f}" angle="{d.u(-180, 180):.1f}"/>' + turn
+        d.notes.append("env-axis")
     return (
         f'<emitter type="envmap"><string name="filename" value="sky.exr"/><float name="scale" value="{d.u(0.5, 1.5):.3g}"/>'
-        f'<transform name="to_world"><rotate {axis}="1" angle="{d.u(0, 360):.1f}"/></transform></emitter>'
+        f'<transform name="to_world">{turn}</transform></emitter>'
     )
 
 
@@ -373,6 +424,15 @@ def sensor(d: Draft, spp: int, width: int, height: int) -> str:
         filt = None
     filt = filt if filt is not None else f'<rfilter type="gaussian"><float name="stddev" value="{d.u(0.3, 0.6):.3g}"/></rfilter>'
     d.notes.append(f"{kind}/{axis}/{filt.split(chr(34))[1]}" + ("/roll" if up != "0, 1, 0" else ""))
+    if d.fifth and d.chance(0.2):  # an orthographic camera: its to_world's scale is the film's half width
+        half = d.u(1.5, 3.0)
+        d.notes[-1] = "orthographic/" + d.notes[-1].split("/", 1)[1]
+        return (
+            f'<sensor type="orthographic"><float name="near_clip" value="{min(near, 1.0):.3g}"/>'
+            f'<transform name="to_world"><scale x="{half:.3g}" y="{half:.3g}"/><lookat origin="{_rgb(origin)}" target="{_rgb(target)}" up="{up}"/></transform>'
+            f'<sampler type="independent"><integer name="sample_count" value="{spp}"/><integer name="seed" value="$seed"/></sampler>'
+            f'<film type="hdrfilm"><integer name="width" value="{width}"/><integer name="height" value="{height}"/>{filt}</film></sensor>'
+        )
     return (
         f'<sensor type="{kind}"><float name="fov" value="{d.u(35, 60):.3g}"/><string name="fov_axis" value="{axis}"/>'
         f'<float name="near_clip" value="{near:.3g}"/>{lens}'
@@ -384,9 +444,9 @@ def sensor(d: Draft, spp: int, width: int, height: int) -> str:
 
 def generate(seed: int, spp: int) -> Draft:
     """Scene ``seed``: the XML (``draft.parts`` joined by `xml_text`) and the files it names."""
-    d = Draft(np.random.default_rng(seed), wide=seed >= 2000, wider=seed >= 3000, widest=seed >= 4000)
-    width, height = d.pick(((64, 64), (96, 64)))
-    depth = d.pick((2, 3, 4, 6, 8, 8, 12) if not d.wide else (1, 2, 3, 5, 8, 12, -1))
+    d = Draft(np.random.default_rng(seed), wide=seed >= 2000, wider=seed >= 3000, widest=seed >= 4000, fifth=seed >= 5000)
+    width, height = d.pick(((64, 64), (96, 64)) if not d.fifth else ((64, 64), (96, 64), (64, 96), (80, 48)))
+    depth = d.pick((2, 3, 4, 6, 8, 8, 12) if not d.wide else (1, 2, 3, 5, 8, 12, -1) if not d.fifth else (1, 2, 2, 5, 8, -1, -1))
     rr = d.pick((1, 3, 5, 5, 100))
     d.notes.append(f"depth{depth}/rr{rr}")
     d.parts.append(
@@ -418,6 +478,8 @@ def generate(seed: int, spp: int) -> Draft:
         rest = [e for e in dict.fromkeys(emitters) if e != first and not (e in ("constant", "envmap") and first in ("constant", "envmap"))]
         d.rng.shuffle(rest)
         picked = [e for e in rest if e not in ("constant", "envmap")][: int(d.rng.integers(1, 4))]
+        if d.fifth and d.chance(0.4):  # directional, point and spot at once
+            picked = [e for e in ("directional", "point", "spot") if e != first]
         for kind in picked:
             d.parts.append(emitter(d, kind))
     elif d.chance(0.5):
