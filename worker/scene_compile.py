@@ -59,7 +59,7 @@ from .motion_blur import Ends, camera_motion, motion_table, moving_disks, moving
 from .rough_coat_transmittance import RES as ROUGH_COAT_RES
 from .rough_coat_transmittance import RoughCoat, rough_plastic_coat
 from .row_halves import in_halves
-from .surface_maps import link_maps, maps_record, needs_tangents
+from .surface_maps import link_maps, maps_record, needs_tangents, surface_of
 from .tangents import transform_tangents, vertex_tangents
 from .tessellation import needs_tessellation, tessellate_shape
 from .tessellation.terrain import tessellate_terrain
@@ -823,6 +823,9 @@ def compile_scene(
         if needs_tangents(models[mat]) or (mat in with_back and needs_tangents(models[mat + 1])):
             corner_uvs = uvs if uvs is not None else np.zeros((len(faces), 3, 2), np.float32)
             tangents = given_tangents if given_tangents is not None else vertex_tangents(face_corners(world_v, faces), normals, corner_uvs)
+            if getattr(surface_of(models[mat]), "normal_bitangent", "uv") == "cross":  # B = N x T: w = +1 everywhere
+                tangents = tangents.copy()
+                tangents[..., 3] = 1.0
         tan_chunks.append(tangents)
         nrm_chunks.append(nrm4)
         uv_chunks.append(len(faces) if uvs is None else np.asarray(uvs, np.float32))

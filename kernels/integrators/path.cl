@@ -256,8 +256,10 @@ __kernel void path_trace(
     const Envmap env_img = environment_image(&sd);   // width 0: none (a constant environment, or none)
     const float env_pmf = environment_pmf(&sd);
     const int env_on = env_Le.x > 0.0f || env_Le.y > 0.0f || env_Le.z > 0.0f || env_img.width > 0;
-    // The ray cone of a pixel (texture level of detail): its spread angle per unit length.
+    // The ray cone of a pixel (texture level of detail): its spread angle per unit length. An orthographic
+    // camera's rays are parallel: its pixel is as wide (cam.up: half the film's height in world units) at any distance.
     const float cone_angle = 2.0f * __builtin_sqrtf(dot(cam.up, cam.up)) / (float)film_h;
+    const int cone_parallel = cam.type == CAMERA_ORTHOGRAPHIC;
 
     // Per-lane path state.
     int next_item = base;     // the work-item's next sample not yet taken by a lane
@@ -389,10 +391,11 @@ __kernel void path_trace(
             // Orient the shading frame toward wo; one-sided materials are black from behind.
             Material m = scene_material(&sd, live ? s.material : LI(0));
             cone = cone >= 0.0f ? cone + t : cone;
-            material_apply_texture(&sd, &m, &s, cone > 0.0f ? cone_angle * cone : LF(0.0f), d);
+            const lf footprint = cone > 0.0f ? (cone_parallel ? LF(cone_angle) : cone_angle * cone) : LF(0.0f);
+            material_apply_texture(&sd, &m, &s, footprint, d);
 #ifdef SCENE_MAPS
             const li mapped = live & ((m.flags & MAT_FLAG_MAPS) != 0);
-            const li uv_frame = material_apply_maps(&sd, &m, &s, prim, hu, hv, cone > 0.0f ? cone_angle * cone : LF(0.0f), d);
+            const li uv_frame = material_apply_maps(&sd, &m, &s, prim, hu, hv, footprint, d);
 #endif
             const li first_live = first & live;
             if (lany(first_live)) {

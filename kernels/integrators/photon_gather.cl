@@ -403,7 +403,7 @@ __kernel void photon_gather(
         L += beta * surface_emission(&sd, &s, wo);
         Material m = material_load(sd.materials, s.material);
         cone += hit.t;
-        material_apply_texture(&sd, &m, &s, cone_angle * cone, ray.d);
+        material_apply_texture(&sd, &m, &s, cam.type == CAMERA_ORTHOGRAPHIC ? cone_angle : cone_angle * cone, ray.d);  // parallel rays: a constant width
         if (depth == 0) aov1 = (float4)(material_albedo(&m), 1.0f);
         int front = dot(s.ng, wo) > 0.0f;
         float3 ng = front ? s.ng : -s.ng;

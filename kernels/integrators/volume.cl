@@ -334,7 +334,7 @@ __kernel void volume_render(
         if (!terminated) {
             float3 a_s;
             // the pixel's ray cone where it meets the surface (texture level of detail)
-            float cone_width = 2.0f * length(cam.up) / (float)film_h * hit.t;
+            float cone_width = 2.0f * length(cam.up) / (float)film_h * (cam.type == CAMERA_ORTHOGRAPHIC ? 1.0f : hit.t);  // parallel rays: constant
             float3 Ls = surface_radiance(&geo, &sd, &vm, &ray, &s, cone_width, time, &smp, &a_s);
             C += (1.0f - A) * Ls;
             albedo += (1.0f - A) * a_s;

@@ -137,10 +137,10 @@ def normal_map(obj: Obj, m: dict, ctx, texture) -> dict:
     """Mitsuba's ``normalmap`` around material m.
 
     Mitsuba turns 2·texel − 1 into the frame (s, N × s, N), s = dp/du projected off the shading normal,
-    as clfarm does with its tangent T (dp/du's direction, MikkTSpace-accumulated per vertex) and
-    B = w (N × T): the same where the uv layout is not mirrored (w = +1); on a mirrored uv island clfarm's
-    B flips and Mitsuba's does not, and on a curved mesh clfarm's per-vertex tangents are smooth where
-    Mitsuba's dp/du is per triangle (warning)."""
+    as clfarm does with its tangent T (dp/du's direction, MikkTSpace-accumulated per vertex) and, with
+    ``normal_bitangent: cross``, B = N × T whatever the uv layout (clfarm's default B = w (N × T) flips on a
+    mirrored uv island, and on every shape whose v the importer turns for a bitmap's rows); on a curved
+    mesh clfarm's per-vertex tangents are smooth where Mitsuba's dp/du is per triangle (warning)."""
     tex = obj.child("texture", "normalmap")
     if tex is None:
         raise ImportRefused(f'{obj.label()}: a normalmap needs <texture name="normalmap">')
@@ -148,13 +148,15 @@ def normal_map(obj: Obj, m: dict, ctx, texture) -> dict:
     if "normal_map" in target:
         ctx.warn(obj, "a second normal map around the same BSDF: the inner one kept")
         return m
-    target["normal_map"] = data_texture(tex, ctx, texture)
+    # Mitsuba's y axis is N × dp/du whatever the uv layout's handedness (and the v the importer turns for a
+    # bitmap's rows flips clfarm's): `cross` (bench/scene_fuzz.py round 5: every PLY's normal map tilted the wrong way)
+    target["normal_map"], target["normal_bitangent"] = data_texture(tex, ctx, texture), "cross"
     if m.get("type") == "two_sided" and "back" in m and "normal_map" not in m["back"]:
-        m["back"]["normal_map"] = target["normal_map"]  # Mitsuba's normalmap turns both faces' frames
+        m["back"]["normal_map"], m["back"]["normal_bitangent"] = target["normal_map"], "cross"  # both faces' frames turn
     ctx.warn(
         obj,
-        "the tangent frame: clfarm's per-vertex tangents (MikkTSpace convention, its bitangent flipped on mirrored uvs) "
-        "where Mitsuba uses each triangle's dp/du and N × dp/du; the same on flat faces with unmirrored uvs",
+        "the tangent frame: clfarm's per-vertex tangents (MikkTSpace convention) where Mitsuba uses each triangle's "
+        "dp/du; the same on flat faces",
     )
     return m
 

@@ -399,7 +399,12 @@ def _two_sided(obj: Obj, ctx: Context) -> dict:
     if len(inner) > 2 or not inner:
         raise ImportRefused(f"{obj.label()}: needs one or two nested <bsdf> (it has {len(inner)})")
     if len(inner) == 2:  # Mitsuba's front and back BSDFs: clfarm's two_sided with a back face's material
-        return {"type": "two_sided", "bsdf": _face(inner[0], ctx), "back": _face(inner[1], ctx)}
+        front, back = _face(inner[0], ctx), _face(inner[1], ctx)
+        if "opacity" in back:
+            raise ImportRefused(f"{inner[1].label()}: a mask on a twosided's back BSDF is not supported (mask the twosided)")
+        if "opacity" in front:
+            ctx.warn(inner[0], "the front BSDF's mask cuts the surface out from both sides (Mitsuba's: from the front only)")
+        return {"type": "two_sided", "bsdf": front, "back": back}
     m = bsdf(inner[0], ctx)
     if "two_sided" in m:
         m["two_sided"] = True

@@ -127,6 +127,11 @@ class SurfaceMaps(ContractModel):
     normal_scale: float = Field(
         default=1.0, ge=0.0, le=100.0, description="scales the normal map's x and y before normalising (glTF normalTexture.scale)"
     )
+    normal_bitangent: Literal["uv", "cross"] = Field(
+        default="uv",
+        description="the normal map's y axis on a mesh: `uv` along +v (B = ±N × T by the uv layout's handedness: glTF, "
+        "MikkTSpace), `cross` N × T whatever the layout (Mitsuba 3's frame: dp/du, N × dp/du; its importer sets it)",
+    )
     opacity: Texture | None = Field(
         default=None,
         description="alpha mask (cut-out, glTF alphaMode MASK): the image's alpha channel, or its first channel "
