@@ -400,6 +400,7 @@ def test_surface_maps_map_field_for_field(tmp_path):
             "base_color": [1.0, 1.0, 1.0],
             "specular_reflectance": [1.0, 1.0, 1.0],
             "normal_map": {"type": "image", "file": "normal.png", "scale": [1.0, 1.0], "colorspace": "linear", "filter": "bilinear"},
+            "normal_bitangent": "cross",  # Mitsuba's frame: N x dp/du whatever the uv layout
         },
     }
     mask = {"type": "image", "file": "mask.png", "scale": [1.0, 1.0], "colorspace": "linear", "filter": "bilinear"}
