@@ -7,7 +7,7 @@ The closed form: a diffuse quad with a texel-sized checker image (bilinear), lit
 radiance 1 at max_depth 2, seen face-on by an orthographic camera whose film spans the image texel for pixel. A
 pixel averages the bilinear texture over itself: its own texel weighs (3/4)² + (1/4)² = 0.625 (the diagonal
 neighbours share its colour), the others 0.375, at level 0. Near or far, the same image (the bug, at 40 units:
-both checks the grey mean).""""""
+both checks the grey mean)."""
 
 from __future__ import annotations
 
