@@ -231,7 +231,10 @@ def rough(d: Draft, shape: str, textured: bool = True, anisotropic: bool = False
     dist = d.pick(("beckmann", "ggx"))
     if anisotropic and d.fifth and d.chance(0.35):  # alpha_u != alpha_v (roughconductor; docs/import.md: the tangent warns)
         d.notes.append("aniso")
-        return f'<string name="distribution" value="{dist}"/><float name="alpha_u" value="{d.u(0.05, 0.2):.3g}"/><float name="alpha_v" value="{d.u(0.3, 0.6):.3g}"/>'
+        return (
+            f'<string name="distribution" value="{dist}"/><float name="alpha_u" value="{d.u(0.05, 0.2):.3g}"/>'
+            f'<float name="alpha_v" value="{d.u(0.3, 0.6):.3g}"/>'
+        )
     if d.wide and shape in UV_SHAPES and d.chance(0.2) and textured:  # a checkerboard alpha (docs/import.md: exact)
         a0, a1 = d.u(0.05, 0.2), d.u(0.3, 0.6)
         alpha = (
@@ -300,7 +303,8 @@ def bsdf(d: Draft, shape: str) -> str:
         d.files["nrm.png"] = normal_map_image(d.rng)
         body = (
             '<bsdf type="normalmap"><texture type="bitmap" name="normalmap"><string name="filename" value="nrm.png"/>'
-            f'<boolean name="raw" value="true"/><string name="filter_type" value="{d.pick(("bilinear", "nearest"))}"/></texture>{body}</bsdf>'
+            f'<boolean name="raw" value="true"/><string name="filter_type" value="{d.pick(("bilinear", "nearest"))}"/>'
+            f"</texture>{body}</bsdf>"
         )
         d.notes.append("normalmap")
     return body
@@ -429,7 +433,8 @@ def sensor(d: Draft, spp: int, width: int, height: int) -> str:
         d.notes[-1] = "orthographic/" + d.notes[-1].split("/", 1)[1]
         return (
             f'<sensor type="orthographic"><float name="near_clip" value="{min(near, 1.0):.3g}"/>'
-            f'<transform name="to_world"><scale x="{half:.3g}" y="{half:.3g}"/><lookat origin="{_rgb(origin)}" target="{_rgb(target)}" up="{up}"/></transform>'
+            f'<transform name="to_world"><scale x="{half:.3g}" y="{half:.3g}"/>'
+            f'<lookat origin="{_rgb(origin)}" target="{_rgb(target)}" up="{up}"/></transform>'
             f'<sampler type="independent"><integer name="sample_count" value="{spp}"/><integer name="seed" value="$seed"/></sampler>'
             f'<film type="hdrfilm"><integer name="width" value="{width}"/><integer name="height" value="{height}"/>{filt}</film></sensor>'
         )

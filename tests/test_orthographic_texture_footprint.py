@@ -35,7 +35,9 @@ def _image(tmp_path, distance: float) -> np.ndarray:
     tex = {"type": "image", "file": "checks.exr", "filter": "bilinear"}
     quad = {"type": "rectangle", "material": {"type": "diffuse", "reflectance": tex}}
     cam = {"type": "orthographic", "eye": [0, 0, distance], "target": [0, 0, 0], "up": [0, 1, 0], "film_width": 2.0}
-    d = scene([quad], lights=[{"type": "environment", "radiance": [1.0, 1.0, 1.0]}], cam=cam, width=N, height=N, spp=64, max_depth=2, tile_size=N)
+    d = scene(
+        [quad], lights=[{"type": "environment", "radiance": [1.0, 1.0, 1.0]}], cam=cam, width=N, height=N, spp=64, max_depth=2, tile_size=N
+    )
     return render(d, AssetSource(base_dir=tmp_path))[..., :3]
 
 
