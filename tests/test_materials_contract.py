@@ -62,7 +62,7 @@ def errors_of(d) -> list[str]:
         ({"type": "gltf_pbr", "metallic": 2}, "shapes[0].material.metallic: must be <= 1"),
         (
             {"type": "two_sided", "bsdf": {"type": "rough_dielectric"}},
-            "shapes[0].material.bsdf: must be one of 'rough_conductor'",
+            "shapes[0].material.bsdf: must be one of 'diffuse', 'blinn_phong', 'mirror', 'conductor', 'rough_conductor'",
         ),
         ({"type": "two_sided"}, "shapes[0].material.bsdf: is required"),
     ],
