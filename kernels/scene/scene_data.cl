@@ -177,8 +177,9 @@ inline Surface surface_at_hit(const SceneData* sd, lv3 o, lv3 d, lf t, lf u, lf 
     }
     // a two_sided with a back face's material (PRIM_FLAG_BACK_MATERIAL): its record follows the front one's
     // (worker/scene_compile.py add_record), flagged two-sided, so a ray that meets the back face shades it as a front
-    const li back = ((info.w & PRIM_FLAG_BACK_MATERIAL) != 0) & (v3_dot(d, s.ng) > 0.0f);
-    s.material = back ? info.x + 1 : info.x;
+    const li has_back = (info.w & PRIM_FLAG_BACK_MATERIAL) != 0;
+    s.material = info.x;
+    if (lany(has_back)) s.material = (has_back & (v3_dot(d, s.ng) > 0.0f)) ? info.x + 1 : info.x;
     s.light = info.y;
     s.emission = info.z;
     s.flags = info.w;

@@ -7,7 +7,7 @@ material: F = 1), ``dielectric``, ``roughdielectric`` and ``thindielectric``
 (int_ior / ext_ior, names like ``bk7`` and ``air`` from Mitsuba's table),
 ``plastic`` (→ ``plastic``, a textured diffuse_reflectance too), ``twosided``
 (the flag, or the ``two_sided`` wrapper of rough_conductor / rough_plastic /
-plastic), textures ``bitmap``
+plastic; with two BSDFs, ``two_sided`` with a ``back``), textures ``bitmap``
 (``wrap_mode`` → ``wrap``; to_uv's scale and translation → ``scale``, ``offset``)
 and ``checkerboard`` (Mitsuba's checkerboard is 2×2 checks of the unit square, written for Mitsuba's v;
 `mitsuba_uv` turns it for the shapes whose v clfarm holds as 1 − v), ``mesh_attribute``
