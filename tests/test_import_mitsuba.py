@@ -533,3 +533,12 @@ def test_a_bitmap_turns_a_disks_and_a_plys_v_and_their_checkerboards_follow(tmp_
     np.testing.assert_array_equal(rewritten.uvs, original.uvs * [1, -1] + [0, 1])
     with pytest.raises(ImportRefused, match=r"shape.*quad\.ply.*no texture coordinates"):
         _xml(bsdfs + '<shape type="ply"><string name="filename" value="quad.ply"/><ref id="rp"/></shape>', tmp_path)
+
+
+def test_an_emitting_thin_dielectric_warns_that_mitsuba_drops_its_emission(tmp_path):
+    # bench/scene_fuzz.py 5053: Mitsuba 3.9.1 shows an emitting thindielectric's emission at max_depth 1 only
+    pane = '<shape type="rectangle"><bsdf type="thindielectric"/><emitter type="area"><rgb name="radiance" value="1"/></emitter></shape>'
+    r = _xml(pane, tmp_path)
+    assert [w for w in r.warnings if "area emitter on a thindielectric" in w and "line" in w]
+    r = _xml(pane.replace('<bsdf type="thindielectric"/>', '<bsdf type="diffuse"/>'), tmp_path)
+    assert not [w for w in r.warnings if "thindielectric" in w]
