@@ -204,11 +204,11 @@ class _MitsubaImport:
                 )
             if bsdfs and _surface_of(out["material"], materials).get("type") == "thin_dielectric":
                 # bench/scene_fuzz.py round 5 (5053): Mitsuba's thindielectric transmits as a Null lobe, and its path
-                # integrator then drops the surface's own emission from max_depth 2 on (docs/fuzz-references.md)
+                # integrator then loses much of the surface's own emission past max_depth 1 (docs/fuzz-references.md)
                 self.ctx.warn(
                     e,
-                    "an area emitter on a thindielectric: Mitsuba 3.9.1 shows its emission only at max_depth 1 (its "
-                    "pane transmits as a Null lobe); clfarm emits at every depth",
+                    "an area emitter on a thindielectric: Mitsuba 3.9.1 loses much of its emission past max_depth 1 "
+                    "(its pane transmits as a Null lobe); clfarm emits it at every depth",
                 )
         if not bsdfs:
             # Mitsuba's default BSDF: one-sided diffuse 0.5, or black on an emitter (src/render/shape.cpp)
