@@ -542,3 +542,27 @@ def test_an_emitting_thin_dielectric_warns_that_mitsuba_drops_its_emission(tmp_p
     assert [w for w in r.warnings if "area emitter on a thindielectric" in w and "line" in w]
     r = _xml(pane.replace('<bsdf type="thindielectric"/>', '<bsdf type="diffuse"/>'), tmp_path)
     assert not [w for w in r.warnings if "thindielectric" in w]
+
+
+def test_a_bitmapped_or_anisotropic_cube_is_mitsubas_cube_mesh(tmp_path):
+    # bench/scene_fuzz.py: bitmaps on cubes (4004, 4037: blocks 2.8x and 4.9x noise) and an anisotropic cube
+    # (5058: 1.28 of Mitsuba's mean) lay differently on clfarm's box; as Mitsuba's own cube mesh they agree
+    _grey_png(tmp_path / "t.png", [[40, 200], [120, 80]])
+    bitmap = '<bsdf type="diffuse"><texture type="bitmap" name="reflectance"><string name="filename" value="t.png"/></texture></bsdf>'
+    aniso = '<bsdf type="roughconductor"><float name="alpha_u" value="0.1"/><float name="alpha_v" value="0.4"/></bsdf>'
+    checks = '<bsdf type="diffuse"><texture type="checkerboard" name="reflectance"/></bsdf>'
+    shapes = [_xml(f'<shape type="cube">{b}</shape>', tmp_path).scene["shapes"][0] for b in (bitmap, aniso, checks)]
+    assert [s["type"] for s in shapes] == ["mesh", "mesh", "box"]  # a checkerboard reads the box's (u, v) as Mitsuba's
+    assert shapes[0]["vertices"] == shapes[1]["vertices"] and len(shapes[0]["indices"]) == 12
+    assert shapes[0]["uvs"] == [[u, 1 - v] for u, v in shapes[1]["uvs"]]  # a bitmap's rows: v turned, as a rectangle's
+    assert not [w for w in _xml(f'<shape type="cube">{bitmap}</shape>', tmp_path).warnings if "parameterises" in w]
+    mi = pytest.importorskip("mitsuba")
+    mi.set_variant("scalar_rgb")
+    p = mi.traverse(mi.load_dict({"type": "cube"}))
+    corners = np.asarray(shapes[1]["vertices"], float)[np.asarray(shapes[1]["indices"])]
+    theirs = np.array(p["vertex_positions"]).reshape(-1, 3)[np.array(p["faces"]).reshape(-1, 3)]
+    np.testing.assert_array_equal(corners, theirs)  # the same triangles, corner for corner
+    uv = np.asarray(shapes[1]["uvs"], float)[np.asarray(shapes[1]["indices"])]
+    np.testing.assert_array_equal(uv, np.array(p["vertex_texcoords"]).reshape(-1, 2)[np.array(p["faces"]).reshape(-1, 3)])
+    n = np.asarray(shapes[1]["normals"], float)[np.asarray(shapes[1]["indices"])]
+    np.testing.assert_array_equal(n, np.array(p["vertex_normals"]).reshape(-1, 3)[np.array(p["faces"]).reshape(-1, 3)])

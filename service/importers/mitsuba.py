@@ -216,6 +216,10 @@ class _MitsubaImport:
             out["material"] = {"type": "diffuse", "reflectance": [grey] * 3, "two_sided": False}
         self._vertex_colors(obj, out, materials)
         bitmap = _bitmap_textured(out["material"], materials)
+        if t == "cube" and (bitmap or _anisotropic(out["material"], materials)):
+            # clfarm's box parameterises its faces otherwise: as Mitsuba's own cube mesh, its (u, v) (v turned for a
+            # bitmap's rows, as a rectangle's) carry the picture and the anisotropy's tangent where Mitsuba puts them
+            out.update(type="mesh", **mitsuba_cube_mesh(turn_v=bitmap))
         if bitmap:
             if t == "rectangle":
                 # Mitsuba's rectangle has v = (y + 1)/2 with image row 0 at v = 0; clfarm's row 0 is at v = 1.
@@ -226,7 +230,7 @@ class _MitsubaImport:
                     # Mitsuba's normal map y runs along N × dp/du = +y; the turned v runs along −y, so
                     # clfarm's derived bitangent would too: the tangents say Mitsuba's frame (w = +1)
                     out["tangents"] = [[1, 0, 0, 1]] * 4
-            elif t in ("cube", "sphere"):
+            elif t == "sphere":
                 self.ctx.warn(obj, f"textured: clfarm's {t} parameterises (u, v) differently from Mitsuba's; the texture lies differently")
             elif t == "disk":
                 # The same (u, v) = (r, phi / 2 pi), but Mitsuba's image row 0 lies at v = 0, clfarm's at v = 1. The
@@ -560,6 +564,36 @@ def _bitmap_textured(material, materials: dict) -> bool:
 
 
 IMAGE_FIELDS = ("reflectance", "kd", "diffuse_reflectance", "normal_map", "opacity", "roughness_texture")
+
+
+def _anisotropic(material, materials: dict) -> bool:
+    """Whether the material's roughness is anisotropic (its tangent follows the surface's (u, v))."""
+    return "alpha_u" in _surface_of(material, materials)
+
+
+# Mitsuba 3.9.1's `cube` mesh (mi.traverse of the plugin): per face (its outward normal) its four corners, whose
+# (u, v) are (0, 1), (1, 1), (1, 0), (0, 0), and the triangles (0, 1, 2), (3, 0, 2) of them
+MITSUBA_CUBE_FACES = (
+    ((0, -1, 0), ((1, -1, -1), (1, -1, 1), (-1, -1, 1), (-1, -1, -1))),
+    ((0, 1, 0), ((1, 1, -1), (-1, 1, -1), (-1, 1, 1), (1, 1, 1))),
+    ((1, 0, 0), ((1, -1, -1), (1, 1, -1), (1, 1, 1), (1, -1, 1))),
+    ((0, 0, 1), ((1, -1, 1), (1, 1, 1), (-1, 1, 1), (-1, -1, 1))),
+    ((-1, 0, 0), ((-1, -1, 1), (-1, 1, 1), (-1, 1, -1), (-1, -1, -1))),
+    ((0, 0, -1), ((1, 1, -1), (1, -1, -1), (-1, -1, -1), (-1, 1, -1))),
+)
+
+
+def mitsuba_cube_mesh(turn_v: bool) -> dict:
+    """Mitsuba's cube as clfarm mesh fields (vertices, indices, normals, uvs); turn_v: the uvs (u, 1 − v), for a bitmap."""
+    corner_uvs = [[0, 1], [1, 1], [1, 0], [0, 0]]
+    vertices, normals, uvs, indices = [], [], [], []
+    for n, corners in MITSUBA_CUBE_FACES:
+        base = len(vertices)
+        vertices += [list(c) for c in corners]
+        normals += [list(n)] * 4
+        uvs += [[u, 1 - v] if turn_v else [u, v] for u, v in corner_uvs]
+        indices += [[base, base + 1, base + 2], [base + 3, base, base + 2]]
+    return {"vertices": vertices, "indices": indices, "normals": normals, "uvs": uvs}
 
 
 def _surface_of(material, materials: dict) -> dict:

@@ -37,8 +37,9 @@ def turns_v(shape_type: str, bitmap_textured: bool) -> bool:
     """Whether clfarm's v on this imported shape is 1 − Mitsuba's v (see the module's list)."""
     if shape_type == "obj":
         return True
-    if shape_type in ("rectangle", "disk", "ply"):
-        return bitmap_textured  # a bitmap turns them: the rectangle becomes a mesh, the disk is mirrored, the ply rewritten
+    if shape_type in ("rectangle", "disk", "ply", "cube"):
+        # a bitmap turns them: the rectangle and the cube become meshes, the disk is mirrored, the ply rewritten
+        return bitmap_textured
     return False
 
 
