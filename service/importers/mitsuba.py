@@ -586,7 +586,10 @@ MITSUBA_CUBE_FACES = (
 def mitsuba_cube_mesh(turn_v: bool) -> dict:
     """Mitsuba's cube as clfarm mesh fields (vertices, indices, normals, uvs); turn_v: the uvs (u, 1 − v), for a bitmap."""
     corner_uvs = [[0, 1], [1, 1], [1, 0], [0, 0]]
-    vertices, normals, uvs, indices = [], [], [], []
+    vertices: list[list[int]] = []
+    normals: list[list[int]] = []
+    uvs: list[list[int]] = []
+    indices: list[list[int]] = []
     for n, corners in MITSUBA_CUBE_FACES:
         base = len(vertices)
         vertices += [list(c) for c in corners]
