@@ -202,12 +202,24 @@ class _MitsubaImport:
                     "normal faces the viewer, clfarm wherever the triangle does (the silhouette's light differs; exact "
                     "on flat-shaded meshes)",
                 )
+            if bsdfs and _surface_of(out["material"], materials).get("type") == "thin_dielectric":
+                # bench/scene_fuzz.py round 5 (5053): Mitsuba's thindielectric transmits as a Null lobe, and its path
+                # integrator then loses much of the surface's own emission past max_depth 1 (docs/fuzz-references.md)
+                self.ctx.warn(
+                    e,
+                    "an area emitter on a thindielectric: Mitsuba 3.9.1 loses much of its emission past max_depth 1 "
+                    "(its pane transmits as a Null lobe); clfarm emits it at every depth",
+                )
         if not bsdfs:
             # Mitsuba's default BSDF: one-sided diffuse 0.5, or black on an emitter (src/render/shape.cpp)
             grey = 0.0 if "emission" in out else 0.5
             out["material"] = {"type": "diffuse", "reflectance": [grey] * 3, "two_sided": False}
         self._vertex_colors(obj, out, materials)
         bitmap = _bitmap_textured(out["material"], materials)
+        if t == "cube" and (bitmap or _anisotropic(out["material"], materials)):
+            # clfarm's box parameterises its faces otherwise: as Mitsuba's own cube mesh, its (u, v) (v turned for a
+            # bitmap's rows, as a rectangle's) carry the picture and the anisotropy's tangent where Mitsuba puts them
+            out.update(type="mesh", **mitsuba_cube_mesh(turn_v=bitmap))
         if bitmap:
             if t == "rectangle":
                 # Mitsuba's rectangle has v = (y + 1)/2 with image row 0 at v = 0; clfarm's row 0 is at v = 1.
@@ -218,7 +230,7 @@ class _MitsubaImport:
                     # Mitsuba's normal map y runs along N × dp/du = +y; the turned v runs along −y, so
                     # clfarm's derived bitangent would too: the tangents say Mitsuba's frame (w = +1)
                     out["tangents"] = [[1, 0, 0, 1]] * 4
-            elif t in ("cube", "sphere"):
+            elif t == "sphere":
                 self.ctx.warn(obj, f"textured: clfarm's {t} parameterises (u, v) differently from Mitsuba's; the texture lies differently")
             elif t == "disk":
                 # The same (u, v) = (r, phi / 2 pi), but Mitsuba's image row 0 lies at v = 0, clfarm's at v = 1. The
@@ -546,10 +558,45 @@ def vertical_fov(fov: float, axis: str, width: int, height: int, sensor: Obj) ->
 def _bitmap_textured(material, materials: dict) -> bool:
     """Whether the material has an image texture (a checkerboard reads Mitsuba's (u, v) as clfarm does)."""
     m = _surface_of(material, materials)
-    return any(isinstance(m.get(k), dict) and m[k].get("type") == "image" for k in IMAGE_FIELDS)
+    whole = materials.get(material, {}) if isinstance(material, str) else material
+    faces = [m, whole["back"]] if whole.get("type") == "two_sided" and "back" in whole else [m]  # a back face's too
+    return any(isinstance(f.get(k), dict) and f[k].get("type") == "image" for f in faces for k in IMAGE_FIELDS)
 
 
 IMAGE_FIELDS = ("reflectance", "kd", "diffuse_reflectance", "normal_map", "opacity", "roughness_texture")
+
+
+def _anisotropic(material, materials: dict) -> bool:
+    """Whether the material's roughness is anisotropic (its tangent follows the surface's (u, v))."""
+    return "alpha_u" in _surface_of(material, materials)
+
+
+# Mitsuba 3.9.1's `cube` mesh (mi.traverse of the plugin): per face (its outward normal) its four corners, whose
+# (u, v) are (0, 1), (1, 1), (1, 0), (0, 0), and the triangles (0, 1, 2), (3, 0, 2) of them
+MITSUBA_CUBE_FACES = (
+    ((0, -1, 0), ((1, -1, -1), (1, -1, 1), (-1, -1, 1), (-1, -1, -1))),
+    ((0, 1, 0), ((1, 1, -1), (-1, 1, -1), (-1, 1, 1), (1, 1, 1))),
+    ((1, 0, 0), ((1, -1, -1), (1, 1, -1), (1, 1, 1), (1, -1, 1))),
+    ((0, 0, 1), ((1, -1, 1), (1, 1, 1), (-1, 1, 1), (-1, -1, 1))),
+    ((-1, 0, 0), ((-1, -1, 1), (-1, 1, 1), (-1, 1, -1), (-1, -1, -1))),
+    ((0, 0, -1), ((1, 1, -1), (1, -1, -1), (-1, -1, -1), (-1, 1, -1))),
+)
+
+
+def mitsuba_cube_mesh(turn_v: bool) -> dict:
+    """Mitsuba's cube as clfarm mesh fields (vertices, indices, normals, uvs); turn_v: the uvs (u, 1 − v), for a bitmap."""
+    corner_uvs = [[0, 1], [1, 1], [1, 0], [0, 0]]
+    vertices: list[list[int]] = []
+    normals: list[list[int]] = []
+    uvs: list[list[int]] = []
+    indices: list[list[int]] = []
+    for n, corners in MITSUBA_CUBE_FACES:
+        base = len(vertices)
+        vertices += [list(c) for c in corners]
+        normals += [list(n)] * 4
+        uvs += [[u, 1 - v] if turn_v else [u, v] for u, v in corner_uvs]
+        indices += [[base, base + 1, base + 2], [base + 3, base, base + 2]]
+    return {"vertices": vertices, "indices": indices, "normals": normals, "uvs": uvs}
 
 
 def _surface_of(material, materials: dict) -> dict:

@@ -7,7 +7,7 @@ material: F = 1), ``dielectric``, ``roughdielectric`` and ``thindielectric``
 (int_ior / ext_ior, names like ``bk7`` and ``air`` from Mitsuba's table),
 ``plastic`` (→ ``plastic``, a textured diffuse_reflectance too), ``twosided``
 (the flag, or the ``two_sided`` wrapper of rough_conductor / rough_plastic /
-plastic), textures ``bitmap``
+plastic; with two BSDFs, ``two_sided`` with a ``back``), textures ``bitmap``
 (``wrap_mode`` → ``wrap``; to_uv's scale and translation → ``scale``, ``offset``)
 and ``checkerboard`` (Mitsuba's checkerboard is 2×2 checks of the unit square, written for Mitsuba's v;
 `mitsuba_uv` turns it for the shapes whose v clfarm holds as 1 − v), ``mesh_attribute``
@@ -381,12 +381,30 @@ def _nested(obj: Obj) -> Obj:
 WRAPPABLE = ("rough_conductor", "rough_plastic", "plastic", "gltf_pbr")  # clfarm's two_sided wraps these; diffuse/blinn_phong have a flag
 
 
+REFLECTIVE = ("diffuse", "mirror", "conductor", "rough_conductor", "rough_plastic", "plastic")
+"""The clfarm types of the BSDFs Mitsuba's twosided takes (it refuses a transmitting one): two_sided's faces."""
+
+
+def _face(obj: Obj, ctx: Context) -> dict:
+    """One face of a twosided with two BSDFs: a reflective clfarm material (its own sides are the wrapper's)."""
+    m = bsdf(obj, ctx)
+    if m["type"] not in REFLECTIVE:
+        raise ImportRefused(f"{obj.label()}: a twosided face must only reflect (Mitsuba's twosided refuses '{obj.type}' too)")
+    m.pop("two_sided", None)
+    return m
+
+
 def _two_sided(obj: Obj, ctx: Context) -> dict:
     inner = obj.children_of("bsdf")
-    if len(inner) == 2:
-        ctx.warn(obj, "a different BSDF on each side: the front one is used on both")
-    if not inner:
-        raise ImportRefused(f"{obj.label()}: needs a nested <bsdf>")
+    if len(inner) > 2 or not inner:
+        raise ImportRefused(f"{obj.label()}: needs one or two nested <bsdf> (it has {len(inner)})")
+    if len(inner) == 2:  # Mitsuba's front and back BSDFs: clfarm's two_sided with a back face's material
+        front, back = _face(inner[0], ctx), _face(inner[1], ctx)
+        if "opacity" in back:
+            raise ImportRefused(f"{inner[1].label()}: a mask on a twosided's back BSDF is not supported (mask the twosided)")
+        if "opacity" in front:
+            ctx.warn(inner[0], "the front BSDF's mask cuts the surface out from both sides (Mitsuba's: from the front only)")
+        return {"type": "two_sided", "bsdf": front, "back": back}
     m = bsdf(inner[0], ctx)
     if "two_sided" in m:
         m["two_sided"] = True
