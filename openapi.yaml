@@ -4044,6 +4044,15 @@ components:
           minimum: 0.0
           title: Normal Scale
           type: number
+        normal_bitangent:
+          default: uv
+          description: 'the normal map''s y axis on a mesh: `uv` along +v (B = ±N × T by the uv layout''s handedness: glTF,
+            MikkTSpace), `cross` N × T whatever the layout (Mitsuba 3''s frame: dp/du, N × dp/du; its importer sets it)'
+          enum:
+          - uv
+          - cross
+          title: Normal Bitangent
+          type: string
         opacity:
           anyOf:
           - discriminator:
@@ -4725,6 +4734,15 @@ components:
           minimum: 0.0
           title: Normal Scale
           type: number
+        normal_bitangent:
+          default: uv
+          description: 'the normal map''s y axis on a mesh: `uv` along +v (B = ±N × T by the uv layout''s handedness: glTF,
+            MikkTSpace), `cross` N × T whatever the layout (Mitsuba 3''s frame: dp/du, N × dp/du; its importer sets it)'
+          enum:
+          - uv
+          - cross
+          title: Normal Bitangent
+          type: string
         opacity:
           anyOf:
           - discriminator:
@@ -5114,6 +5132,15 @@ components:
           minimum: 0.0
           title: Normal Scale
           type: number
+        normal_bitangent:
+          default: uv
+          description: 'the normal map''s y axis on a mesh: `uv` along +v (B = ±N × T by the uv layout''s handedness: glTF,
+            MikkTSpace), `cross` N × T whatever the layout (Mitsuba 3''s frame: dp/du, N × dp/du; its importer sets it)'
+          enum:
+          - uv
+          - cross
+          title: Normal Bitangent
+          type: string
         opacity:
           anyOf:
           - discriminator:
@@ -5207,6 +5234,15 @@ components:
           minimum: 0.0
           title: Normal Scale
           type: number
+        normal_bitangent:
+          default: uv
+          description: 'the normal map''s y axis on a mesh: `uv` along +v (B = ±N × T by the uv layout''s handedness: glTF,
+            MikkTSpace), `cross` N × T whatever the layout (Mitsuba 3''s frame: dp/du, N × dp/du; its importer sets it)'
+          enum:
+          - uv
+          - cross
+          title: Normal Bitangent
+          type: string
         opacity:
           anyOf:
           - discriminator:
@@ -5733,6 +5769,15 @@ components:
           minimum: 0.0
           title: Normal Scale
           type: number
+        normal_bitangent:
+          default: uv
+          description: 'the normal map''s y axis on a mesh: `uv` along +v (B = ±N × T by the uv layout''s handedness: glTF,
+            MikkTSpace), `cross` N × T whatever the layout (Mitsuba 3''s frame: dp/du, N × dp/du; its importer sets it)'
+          enum:
+          - uv
+          - cross
+          title: Normal Bitangent
+          type: string
         opacity:
           anyOf:
           - discriminator:
@@ -6386,6 +6431,15 @@ components:
           minimum: 0.0
           title: Normal Scale
           type: number
+        normal_bitangent:
+          default: uv
+          description: 'the normal map''s y axis on a mesh: `uv` along +v (B = ±N × T by the uv layout''s handedness: glTF,
+            MikkTSpace), `cross` N × T whatever the layout (Mitsuba 3''s frame: dp/du, N × dp/du; its importer sets it)'
+          enum:
+          - uv
+          - cross
+          title: Normal Bitangent
+          type: string
         opacity:
           anyOf:
           - discriminator:
@@ -6572,6 +6626,15 @@ components:
           minimum: 0.0
           title: Normal Scale
           type: number
+        normal_bitangent:
+          default: uv
+          description: 'the normal map''s y axis on a mesh: `uv` along +v (B = ±N × T by the uv layout''s handedness: glTF,
+            MikkTSpace), `cross` N × T whatever the layout (Mitsuba 3''s frame: dp/du, N × dp/du; its importer sets it)'
+          enum:
+          - uv
+          - cross
+          title: Normal Bitangent
+          type: string
         opacity:
           anyOf:
           - discriminator:
@@ -6818,6 +6881,15 @@ components:
           minimum: 0.0
           title: Normal Scale
           type: number
+        normal_bitangent:
+          default: uv
+          description: 'the normal map''s y axis on a mesh: `uv` along +v (B = ±N × T by the uv layout''s handedness: glTF,
+            MikkTSpace), `cross` N × T whatever the layout (Mitsuba 3''s frame: dp/du, N × dp/du; its importer sets it)'
+          enum:
+          - uv
+          - cross
+          title: Normal Bitangent
+          type: string
         opacity:
           anyOf:
           - discriminator:
@@ -7417,6 +7489,15 @@ components:
           minimum: 0.0
           title: Normal Scale
           type: number
+        normal_bitangent:
+          default: uv
+          description: 'the normal map''s y axis on a mesh: `uv` along +v (B = ±N × T by the uv layout''s handedness: glTF,
+            MikkTSpace), `cross` N × T whatever the layout (Mitsuba 3''s frame: dp/du, N × dp/du; its importer sets it)'
+          enum:
+          - uv
+          - cross
+          title: Normal Bitangent
+          type: string
         opacity:
           anyOf:
           - discriminator:
@@ -7665,6 +7746,15 @@ components:
           minimum: 0.0
           title: Normal Scale
           type: number
+        normal_bitangent:
+          default: uv
+          description: 'the normal map''s y axis on a mesh: `uv` along +v (B = ±N × T by the uv layout''s handedness: glTF,
+            MikkTSpace), `cross` N × T whatever the layout (Mitsuba 3''s frame: dp/du, N × dp/du; its importer sets it)'
+          enum:
+          - uv
+          - cross
+          title: Normal Bitangent
+          type: string
         opacity:
           anyOf:
           - discriminator:
@@ -7876,6 +7966,15 @@ components:
           minimum: 0.0
           title: Normal Scale
           type: number
+        normal_bitangent:
+          default: uv
+          description: 'the normal map''s y axis on a mesh: `uv` along +v (B = ±N × T by the uv layout''s handedness: glTF,
+            MikkTSpace), `cross` N × T whatever the layout (Mitsuba 3''s frame: dp/du, N × dp/du; its importer sets it)'
+          enum:
+          - uv
+          - cross
+          title: Normal Bitangent
+          type: string
         opacity:
           anyOf:
           - discriminator:
@@ -8633,6 +8732,15 @@ components:
           minimum: 0.0
           title: Normal Scale
           type: number
+        normal_bitangent:
+          default: uv
+          description: 'the normal map''s y axis on a mesh: `uv` along +v (B = ±N × T by the uv layout''s handedness: glTF,
+            MikkTSpace), `cross` N × T whatever the layout (Mitsuba 3''s frame: dp/du, N × dp/du; its importer sets it)'
+          enum:
+          - uv
+          - cross
+          title: Normal Bitangent
+          type: string
         opacity:
           anyOf:
           - discriminator:
@@ -8946,24 +9054,61 @@ components:
         type:
           const: two_sided
           default: two_sided
-          description: '`two_sided`: shades its `bsdf`''s back face as the front'
+          description: '`two_sided`: shades its `bsdf`''s back face as the front, or the back face with `back` (Mitsuba''s
+            twosided with two BSDFs)'
           title: Type
           type: string
         bsdf:
-          description: 'the one-sided material to wrap: rough_conductor, rough_plastic, plastic or gltf_pbr'
+          description: 'the material to wrap (one that only reflects: diffuse, blinn_phong, mirror, conductor, rough_conductor,
+            rough_plastic, plastic or gltf_pbr), shaded on both faces, or on the front face where `back` is set'
           discriminator:
             mapping:
+              blinn_phong: '#/components/schemas/BlinnPhong'
+              conductor: '#/components/schemas/Conductor'
+              diffuse: '#/components/schemas/Diffuse'
               gltf_pbr: '#/components/schemas/GltfPbr'
+              mirror: '#/components/schemas/Mirror'
               plastic: '#/components/schemas/Plastic'
               rough_conductor: '#/components/schemas/RoughConductor'
               rough_plastic: '#/components/schemas/RoughPlastic'
             propertyName: type
           oneOf:
+          - $ref: '#/components/schemas/Diffuse'
+          - $ref: '#/components/schemas/BlinnPhong'
+          - $ref: '#/components/schemas/Mirror'
+          - $ref: '#/components/schemas/Conductor'
           - $ref: '#/components/schemas/RoughConductor'
           - $ref: '#/components/schemas/RoughPlastic'
           - $ref: '#/components/schemas/Plastic'
           - $ref: '#/components/schemas/GltfPbr'
           title: Bsdf
+        back:
+          anyOf:
+          - discriminator:
+              mapping:
+                blinn_phong: '#/components/schemas/BlinnPhong'
+                conductor: '#/components/schemas/Conductor'
+                diffuse: '#/components/schemas/Diffuse'
+                gltf_pbr: '#/components/schemas/GltfPbr'
+                mirror: '#/components/schemas/Mirror'
+                plastic: '#/components/schemas/Plastic'
+                rough_conductor: '#/components/schemas/RoughConductor'
+                rough_plastic: '#/components/schemas/RoughPlastic'
+              propertyName: type
+            oneOf:
+            - $ref: '#/components/schemas/Diffuse'
+            - $ref: '#/components/schemas/BlinnPhong'
+            - $ref: '#/components/schemas/Mirror'
+            - $ref: '#/components/schemas/Conductor'
+            - $ref: '#/components/schemas/RoughConductor'
+            - $ref: '#/components/schemas/RoughPlastic'
+            - $ref: '#/components/schemas/Plastic'
+            - $ref: '#/components/schemas/GltfPbr'
+          - type: 'null'
+          default: null
+          description: 'the back face''s material, shaded there as if it were its front (the shading frame turned to the viewer);
+            none: `bsdf` on both faces. No opacity: the cut-out is `bsdf`''s'
+          title: Back
       required:
       - bsdf
       title: TwoSided
