@@ -88,4 +88,32 @@ inline float pk_hmin(PKF v) {
 typedef union { PKF v; float a[GEOM_PACKET_W]; } PkLanes;
 typedef union { int8 v; int a[8]; } Int8Lanes;
 
+// The lanes of m set (sign bits), as bits: one vmovmskps with AVX.
+inline int pk_bits(PKI m) {
+#if GEOM_PACKET_W == 8 && defined(__AVX__)
+    return __builtin_ia32_movmskps256(as_float8(m));
+#elif GEOM_PACKET_W == 4 && defined(__AVX__)
+    return __builtin_ia32_movmskps(as_float4(m));
+#else
+    union { PKI v; int a[GEOM_PACKET_W]; } u;
+    u.v = m;
+    int b = 0;
+    for (int i = 0; i < GEOM_PACKET_W; ++i) b |= (u.a[i] < 0) << i;
+    return b;
+#endif
+}
+
+// Lane `lane` of v. With AVX2 one vpermps: the union's way (the vector stored, one lane
+// loaded back at a computed address) waits for a failed store-to-load forwarding where
+// the lane is needed at once, as at the end of a leaf test.
+inline float pk_lane(PKF v, int lane) {
+#if GEOM_PACKET_W == 8 && defined(__AVX2__)
+    return as_float8(__builtin_ia32_permvarsf256(v, (int8)(lane))).s0;
+#else
+    PkLanes u;
+    u.v = v;
+    return u.a[lane];
+#endif
+}
+
 #endif

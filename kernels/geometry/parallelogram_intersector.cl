@@ -49,10 +49,7 @@ inline bool par_packet_closest(__global const float* restrict pk, float3 o, floa
     float best, inv;
     int lane;
     if (!mt_pk_nearest(&h, *t, &best, &lane, &inv)) return false;
-    PkLanes ul, vl;
-    ul.v = h.uu;
-    vl.v = h.vv;
-    const float a = ul.a[lane], b = vl.a[lane];
+    const float a = pk_lane(h.uu, lane), b = pk_lane(h.vv, lane);
     *t = best;
     if (b > a) {  // triangle b = (p0, p2, p3)
         *u = a * inv;

@@ -109,21 +109,30 @@ inline mt_pkHit tri_packet_test(__global const float* restrict pk, float3 o, flo
 // *lane its lowest lane, *inv 1 / det there. The lanes' 1 / det is divided together
 // with t (two independent vector divisions overlap) rather than once for the chosen
 // lane at the end, where it waited on the whole min search: the same bits
-// (correctly rounded either way).
+// (correctly rounded either way). Where one lane is left (a wall's packet of one
+// parallelogram, most triangle packets at the hit) it is the nearest: its t is taken
+// without the min search (the same value: the others were RAY_TMAX_F >= t_max > t).
+// The lanes are picked by permutes (pk_lane), not through memory.
 inline bool mt_pk_nearest(const mt_pkHit* h, float t_max, float* best, int* lane, float* inv) {
     PKI ok = h->ok;
     if (!pk_any(ok)) return false;
     const PKF det = ok ? h->det : (PKF)(1.0f);
     const PKF th = h->tt / det;
-    PkLanes tm, dl;
-    dl.v = (PKF)(1.0f) / det;
+    const PKF dl = (PKF)(1.0f) / det;
     ok &= th < (PKF)(t_max);
-    if (!pk_any(ok)) return false;
-    tm.v = ok ? th : (PKF)(RAY_TMAX_F);
-    *best = pk_hmin(tm.v);
-    const int l = pk_lowest_lane(tm.v == (PKF)(*best));
+    const int bits = pk_bits(ok);
+    if (!bits) return false;
+    int l;
+    if ((bits & (bits - 1)) == 0) {
+        l = __builtin_ctz(bits);
+        *best = pk_lane(th, l);
+    } else {
+        const PKF tm = ok ? th : (PKF)(RAY_TMAX_F);
+        *best = pk_hmin(tm);
+        l = pk_lowest_lane(tm == (PKF)(*best));
+    }
     *lane = l;
-    *inv = dl.a[l];
+    *inv = pk_lane(dl, l);
     return true;
 }
 
@@ -140,12 +149,9 @@ inline bool tri_packet_closest(__global const float* restrict pk, float3 o, floa
     float best, inv;
     int lane;
     if (!mt_pk_nearest(&h, *t, &best, &lane, &inv)) return false;
-    PkLanes ul, vl;
-    ul.v = h.uu;
-    vl.v = h.vv;
     *t = best;
-    *u = ul.a[lane] * inv;
-    *v = vl.a[lane] * inv;
+    *u = pk_lane(h.uu, lane) * inv;
+    *v = pk_lane(h.vv, lane) * inv;
     *prim = as_int(pk[TRI_ID_ROW * GEOM_PACKET_W + lane]);
     return true;
 }
