@@ -117,6 +117,32 @@ inline int bvh_bits(int8 m) {
 
 #define bvh_lowest_lane(bits) __builtin_ctz(bits)
 
+// Lane `lane` of v. With AVX2 one vpermd: the portable way (the vector stored, one lane
+// loaded back) costs a failed store-to-load forwarding (a 32-byte store read 4 bytes at
+// a time) where the lane is needed at once.
+inline int bvh_lane(int8 v, int lane) {
+#ifdef __AVX2__
+    return as_int8(__builtin_ia32_permvarsi256(v, (int8)(lane))).s0;
+#else
+    Int8Lanes u;
+    u.v = v;
+    return u.a[lane];
+#endif
+}
+
+// v's lanes picked by idx & 7 (vpermd with AVX2).
+inline int8 bvh_permute(int8 v, int8 idx) {
+#ifdef __AVX2__
+    return as_int8(__builtin_ia32_permvarsi256(v, idx));
+#else
+    Int8Lanes u, r;
+    u.v = v;
+    r.v = idx;
+    for (int i = 0; i < 8; ++i) r.a[i] = u.a[r.a[i] & 7];
+    return r.v;
+#endif
+}
+
 // ascending sort of 8 keys: bitonic network, 6 compare-exchange stages
 #define BVH_CX(k, SW, MASK)                                   \
     {                                                         \
@@ -139,7 +165,7 @@ inline int8 bvh_sort8(int8 k) {
 // first 5 lines (one float8 packet) of a leaf.
 #define BVH_PREFETCH_LINE(p) __builtin_prefetch((const void*)(ulong)(p))
 inline void bvh_prefetch(__global const float* restrict nodes, __global const float* restrict prims,
-                         const int* chs, int bits) {
+                         __global const int* restrict chs, int bits) {
     for (; bits; bits &= bits - 1) {
         const int ref = chs[bvh_lowest_lane(bits)];
         __global const float* p = ref >= 0 ? nodes + (size_t)ref * BVH_NODE_FLOATS : LEAF_PRIMS(prims, ~ref);
@@ -232,20 +258,16 @@ inline __attribute__((always_inline)) bool bvh_walk_step(__global const float* r
         BVH_COUNT_ADD(&w->count, entered, __builtin_popcount(bits));
         if (bits) {
             pop = false;
-            Int8Lanes cl;
-            cl.v = *(__global const int8*)(nb + BVH_CHILD_OFFSET);
-            const int* chs = cl.a;
+            // the child refs straight from the node (its line is in L1 after the slab test)
+            __global const int* restrict chs = (__global const int*)(nb + BVH_CHILD_OFFSET);
             int sp = w->sp;
             if ((bits & (bits - 1)) == 0) {
                 w->ref = chs[bvh_lowest_lane(bits)];
             } else {
                 bvh_prefetch(nodes, prims, chs, bits);
-                Int8Lanes kl;
-                const int* ks = kl.a;
                 const int h = __builtin_popcount(bits);
                 if (h == 2) {
-                    kl.v = key;
-                    int kn = ks[bvh_lowest_lane(bits)], kf = ks[bvh_lowest_lane(bits & (bits - 1))];
+                    int kn = bvh_lane(key, bvh_lowest_lane(bits)), kf = bvh_lane(key, bvh_lowest_lane(bits & (bits - 1)));
                     if (kf < kn) {
                         const int tmp = kn;
                         kn = kf;
@@ -261,19 +283,24 @@ inline __attribute__((always_inline)) bool bvh_walk_step(__global const float* r
                     ++sp;
                     w->ref = chs[kn & 7];
                 } else {
-                    kl.v = bvh_sort8(m ? key : (int8)(BVH_KEY_MISS));
+                    const int8 ks = bvh_sort8(m ? key : (int8)(BVH_KEY_MISS));
+                    const int k0 = ks.s0;
                     if (sp + h - 1 <= BVH_PUSH_LIMIT) {
-                        for (int i = h - 1; i >= 1; --i) {
-                            w->st_ref[sp] = chs[ks[i] & 7];
-                            w->st_key[sp] = ks[i];
-                            ++sp;
-                        }
+                        // keys h-1 .. 1 (farthest first) and their refs at sp .. sp + h - 2, two
+                        // vector stores; the lanes above sp + h - 2 get garbage, above the stack's top
+                        // (h >= 3 here, so sp + 8 <= BVH_PUSH_LIMIT + 6 < BVH_STACK)
+                        const int8 rk = bvh_permute(ks, (int8)(h - 1) - BVH_LANES);
+                        const int8 cv = *(__global const int8*)(nb + BVH_CHILD_OFFSET);
+                        const int8 rr = bvh_permute(cv, rk);
+                        __builtin_memcpy(w->st_key + sp, &rk, sizeof rk);  // (unaligned stores)
+                        __builtin_memcpy(w->st_ref + sp, &rr, sizeof rr);
+                        sp += h - 1;
                     } else {
                         w->st_ref[sp] = ref | BVH_REVISIT;
-                        w->st_key[sp] = ks[0];
+                        w->st_key[sp] = k0;
                         ++sp;
                     }
-                    w->ref = chs[ks[0] & 7];
+                    w->ref = chs[k0 & 7];
                 }
                 w->sp = sp;
             }
@@ -378,9 +405,7 @@ inline __attribute__((always_inline)) bool bvh_occluded_walk(__global const floa
             BVH_COUNT_ADD(cnt, nodes, 1);
             BVH_COUNT_ADD(cnt, entered, __builtin_popcount(bits));
             if (bits) {
-                Int8Lanes cl;
-                cl.v = *(__global const int8*)(nb + BVH_CHILD_OFFSET);
-                const int* chs = cl.a;
+                __global const int* restrict chs = (__global const int*)(nb + BVH_CHILD_OFFSET);
                 const int first = bvh_lowest_lane(bits);
                 bits &= bits - 1;
                 if (bits) {
