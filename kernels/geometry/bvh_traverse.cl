@@ -7,8 +7,9 @@
 // compared directly, more are sorted by a bitonic network on int8); the others
 // go on the stack with their key and are skipped when popped beyond the
 // closest hit so far.
-// Any hit: children in slot order (sorting was measured slower for shadow
-// rays), the first hit ends the traversal.
+// Any hit: the entered leaves first, then the inner nodes, each in slot order
+// (sorting by distance was measured slower for shadow rays; leaves first +3-11 %
+// on shadow rays, docs/benchmarks.md), the first hit ends the traversal.
 // When two or more children are entered, all of them are prefetched
 // (__builtin_prefetch) so that their cache misses overlap: +20 % on incoherent
 // rays over 1M triangles.
@@ -378,7 +379,8 @@ inline bool bvh_closest_at(__global const float* restrict nodes, __global const 
     return bvh_trace(nodes, prims, root, o, d, tmax, time, hit);
 }
 
-// Any hit with 0 < t < tmax (shadow rays) at a time over the shutter: children in slot order.
+// Any hit with 0 < t < tmax (shadow rays) at a time over the shutter: a node's entered
+// leaves before its inner nodes.
 // cnt: where -DBVH_COUNT builds add up the walk's work (unused otherwise).
 inline __attribute__((always_inline)) bool bvh_occluded_walk(__global const float* restrict nodes,
                                                              __global const float* restrict prims, int root, float3 o,
@@ -406,15 +408,17 @@ inline __attribute__((always_inline)) bool bvh_occluded_walk(__global const floa
             BVH_COUNT_ADD(cnt, entered, __builtin_popcount(bits));
             if (bits) {
                 __global const int* restrict chs = (__global const int*)(nb + BVH_CHILD_OFFSET);
-                const int first = bvh_lowest_lane(bits);
-                bits &= bits - 1;
-                if (bits) {
-                    bvh_prefetch(nodes, prims, chs, bits | (1 << first));
-                    if (sp + __builtin_popcount(bits) <= BVH_PUSH_LIMIT) {
-                        do {
-                            st_ref[sp++] = chs[bvh_lowest_lane(bits)];
-                            bits &= bits - 1;
-                        } while (bits);
+                int first = bvh_lowest_lane(bits);
+                if (bits & (bits - 1)) {
+                    bvh_prefetch(nodes, prims, chs, bits);
+                    if (sp + __builtin_popcount(bits) - 1 <= BVH_PUSH_LIMIT) {
+                        // Leaves before inner nodes: a leaf may end the walk at once, a node only
+                        // leads to more boxes. The first entered leaf is taken now, the other
+                        // leaves pushed last (popped first), the nodes under them.
+                        const int lv = bits & bvh_bits(*(__global const int8*)(nb + BVH_CHILD_OFFSET));
+                        first = bvh_lowest_lane(lv ? lv : bits);
+                        for (int nv = bits & ~lv & ~(1 << first); nv; nv &= nv - 1) st_ref[sp++] = chs[bvh_lowest_lane(nv)];
+                        for (int lr = lv & ~(1 << first); lr; lr &= lr - 1) st_ref[sp++] = chs[bvh_lowest_lane(lr)];
                     } else {
                         st_ref[sp] = ref | BVH_REVISIT;
                         st_key[sp] = first;
