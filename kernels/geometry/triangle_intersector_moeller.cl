@@ -109,9 +109,10 @@ inline mt_pkHit tri_packet_test(__global const float* restrict pk, float3 o, flo
 // *lane its lowest lane, *inv 1 / det there. The lanes' 1 / det is divided together
 // with t (two independent vector divisions overlap) rather than once for the chosen
 // lane at the end, where it waited on the whole min search: the same bits
-// (correctly rounded either way). Where one lane is left (a wall's packet of one
-// parallelogram, most triangle packets at the hit) it is the nearest: its t is taken
-// without the min search (the same value: the others were RAY_TMAX_F >= t_max > t).
+// (correctly rounded either way). Where no later lane is nearer than the lowest lane
+// that hits (one lane hits, as at most triangle packets' hits, or all hitting lanes are
+// one primitive, as in a wall's packet, padded with duplicates by the builder), that lane
+// is the answer and the min search is skipped: the same lane and t either way.
 // The lanes are picked by permutes (pk_lane), not through memory.
 inline bool mt_pk_nearest(const mt_pkHit* h, float t_max, float* best, int* lane, float* inv) {
     PKI ok = h->ok;
@@ -122,15 +123,14 @@ inline bool mt_pk_nearest(const mt_pkHit* h, float t_max, float* best, int* lane
     ok &= th < (PKF)(t_max);
     const int bits = pk_bits(ok);
     if (!bits) return false;
-    int l;
-    if ((bits & (bits - 1)) == 0) {
-        l = __builtin_ctz(bits);
-        *best = pk_lane(th, l);
-    } else {
+    int l = __builtin_ctz(bits);
+    float b = pk_lane(th, l);
+    if (pk_any(ok & (th < (PKF)(b)))) {  // a later lane nearer: the min search
         const PKF tm = ok ? th : (PKF)(RAY_TMAX_F);
-        *best = pk_hmin(tm);
-        l = pk_lowest_lane(tm == (PKF)(*best));
+        b = pk_hmin(tm);
+        l = pk_lowest_lane(tm == (PKF)(b));
     }
+    *best = b;
     *lane = l;
     *inv = pk_lane(dl, l);
     return true;
