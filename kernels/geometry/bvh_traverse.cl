@@ -118,6 +118,16 @@ inline int bvh_bits(int8 m) {
 
 #define bvh_lowest_lane(bits) __builtin_ctz(bits)
 
+// The lanes of v below 0 as bits (the leaves among a node's child refs): vmovmskps reads
+// the sign bits directly where the target has AVX.
+inline int bvh_sign_bits(int8 v) {
+#ifdef __AVX__
+    return __builtin_ia32_movmskps256(as_float8(v));
+#else
+    return bvh_bits(v < (int8)(0));
+#endif
+}
+
 // Lane `lane` of v. With AVX2 one vpermd: the portable way (the vector stored, one lane
 // loaded back) costs a failed store-to-load forwarding (a 32-byte store read 4 bytes at
 // a time) where the lane is needed at once.
@@ -415,7 +425,7 @@ inline __attribute__((always_inline)) bool bvh_occluded_walk(__global const floa
                         // Leaves before inner nodes: a leaf may end the walk at once, a node only
                         // leads to more boxes. The first entered leaf is taken now, the other
                         // leaves pushed last (popped first), the nodes under them.
-                        const int lv = bits & bvh_bits(*(__global const int8*)(nb + BVH_CHILD_OFFSET));
+                        const int lv = bits & bvh_sign_bits(*(__global const int8*)(nb + BVH_CHILD_OFFSET));
                         first = bvh_lowest_lane(lv ? lv : bits);
                         for (int nv = bits & ~lv & ~(1 << first); nv; nv &= nv - 1) st_ref[sp++] = chs[bvh_lowest_lane(nv)];
                         for (int lr = lv & ~(1 << first); lr; lr &= lr - 1) st_ref[sp++] = chs[bvh_lowest_lane(lr)];
