@@ -109,21 +109,30 @@ inline mt_pkHit tri_packet_test(__global const float* restrict pk, float3 o, flo
 // *lane its lowest lane, *inv 1 / det there. The lanes' 1 / det is divided together
 // with t (two independent vector divisions overlap) rather than once for the chosen
 // lane at the end, where it waited on the whole min search: the same bits
-// (correctly rounded either way).
+// (correctly rounded either way). Where no later lane is nearer than the lowest lane
+// that hits (one lane hits, as at most triangle packets' hits, or all hitting lanes are
+// one primitive, as in a wall's packet, padded with duplicates by the builder), that lane
+// is the answer and the min search is skipped: the same lane and t either way.
+// The lanes are picked by permutes (pk_lane), not through memory.
 inline bool mt_pk_nearest(const mt_pkHit* h, float t_max, float* best, int* lane, float* inv) {
     PKI ok = h->ok;
     if (!pk_any(ok)) return false;
     const PKF det = ok ? h->det : (PKF)(1.0f);
     const PKF th = h->tt / det;
-    PkLanes tm, dl;
-    dl.v = (PKF)(1.0f) / det;
+    const PKF dl = (PKF)(1.0f) / det;
     ok &= th < (PKF)(t_max);
-    if (!pk_any(ok)) return false;
-    tm.v = ok ? th : (PKF)(RAY_TMAX_F);
-    *best = pk_hmin(tm.v);
-    const int l = pk_lowest_lane(tm.v == (PKF)(*best));
+    const int bits = pk_bits(ok);
+    if (!bits) return false;
+    int l = __builtin_ctz(bits);
+    float b = pk_lane(th, l);
+    if (pk_any(ok & (th < (PKF)(b)))) {  // a later lane nearer: the min search
+        const PKF tm = ok ? th : (PKF)(RAY_TMAX_F);
+        b = pk_hmin(tm);
+        l = pk_lowest_lane(tm == (PKF)(b));
+    }
+    *best = b;
     *lane = l;
-    *inv = dl.a[l];
+    *inv = pk_lane(dl, l);
     return true;
 }
 
@@ -140,12 +149,9 @@ inline bool tri_packet_closest(__global const float* restrict pk, float3 o, floa
     float best, inv;
     int lane;
     if (!mt_pk_nearest(&h, *t, &best, &lane, &inv)) return false;
-    PkLanes ul, vl;
-    ul.v = h.uu;
-    vl.v = h.vv;
     *t = best;
-    *u = ul.a[lane] * inv;
-    *v = vl.a[lane] * inv;
+    *u = pk_lane(h.uu, lane) * inv;
+    *v = pk_lane(h.vv, lane) * inv;
     *prim = as_int(pk[TRI_ID_ROW * GEOM_PACKET_W + lane]);
     return true;
 }
