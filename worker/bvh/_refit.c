@@ -36,6 +36,14 @@
  *     parallelogram p0 e1 e2, sphere centre and |radius|) equal to the bit to those the
  *     geometry gives. A failure is a ValueError with the numpy check's message.
  *
+ *   check_tree(nodes, root, max_depth) -> bytes
+ *     A fetched (untrusted) tree's inner nodes, as prepared.py's numpy _tree_leaves checks
+ *     them: every child reference of every node in range, each node the child of at most one
+ *     node and the root of none (so the reachable nodes form a tree: no cycles), no deeper
+ *     than max_depth levels, and the six box values of every used child slot of every
+ *     reachable node finite (a NaN or inf box is refused). Returns the reachable leaf
+ *     references (int32 bytes, level by level as the numpy walk finds them).
+
  *   alias_fill(scaled, keep, alias) -> None
  *     The loop of Vose's alias construction (worker/scene_compile.py: alias_table), the same
  *     steps in the same order as its Python fallback, so the table is the same to the bit:
@@ -413,6 +421,71 @@ static PyObject *py_check_leaves(PyObject *self, PyObject *args, PyObject *kw) {
     Py_RETURN_NONE;
 }
 
+/* The inner nodes of a fetched tree (prepared.py's _tree_leaves, plus finite boxes): NULL or the error.
+   parents (n bytes, zeroed) and queue (n int32) are the caller's; leaves gets up to n * WIDE + 1 refs. */
+static const char *walk_tree(const float *nodes, int64_t n, int32_t root, int max_depth, uint8_t *parents, int32_t *queue,
+                             int32_t *leaves, int64_t *n_leaves) {
+    *n_leaves = 0;
+    if (root == EMPTY_REF) return NULL;
+    if (root < 0) { leaves[(*n_leaves)++] = root; return NULL; }
+    if (root >= n) return "root out of range";
+    for (int64_t i = 0; i < n; i++)
+        for (int c = 0; c < WIDE; c++) {
+            int32_t ref = child_ref(nodes + i * NODE_FLOATS, c);
+            if (ref < 0) continue;
+            if (ref >= n) return "a child reference is out of range";
+            if (parents[ref]++) return "the nodes do not form a tree";
+        }
+    if (parents[root]) return "the nodes do not form a tree";
+    int64_t head = 0, tail = 0;
+    queue[tail++] = root;
+    for (int depth = 1; head < tail; depth++) {
+        if (depth > max_depth) return "deeper than the traversal stack allows";
+        for (int64_t end = tail; head < end; head++) {
+            const float *nd = nodes + (int64_t)queue[head] * NODE_FLOATS;
+            for (int c = 0; c < WIDE; c++) {
+                int32_t ref = child_ref(nd, c);
+                if (ref == EMPTY_REF) continue;
+                for (int a = 0; a < 3; a++)
+                    if (!isfinite(nd[LO_ROW[a] + c]) || !isfinite(nd[HI_ROW[a] + c])) return "a node box is not finite";
+                if (ref < 0) leaves[(*n_leaves)++] = ref;
+                else queue[tail++] = ref; /* (each node queued once: it has one parent) */
+            }
+        }
+    }
+    return NULL;
+}
+
+static PyObject *py_check_tree(PyObject *self, PyObject *args, PyObject *kw) {
+    static char *kwlist[] = {"nodes", "root", "max_depth", NULL};
+    PyObject *nodes_obj;
+    int root, max_depth;
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "Oii", kwlist, &nodes_obj, &root, &max_depth)) return NULL;
+    Py_buffer v;
+    if (get_float_buffer(nodes_obj, &v, "nodes", 0) < 0) return NULL;
+    const int64_t n = v.len / 4 / NODE_FLOATS;
+    if (v.len % (4 * NODE_FLOATS)) { PyBuffer_Release(&v); return PyErr_Format(PyExc_ValueError, "prepared BVH: bad array sizes"); }
+    uint8_t *parents = calloc((size_t)n + 1, 1);
+    int32_t *queue = malloc(((size_t)n + 1) * sizeof(int32_t));
+    int32_t *leaves = malloc(((size_t)n * WIDE + 1) * sizeof(int32_t));
+    PyObject *out = NULL;
+    if (!parents || !queue || !leaves) PyErr_NoMemory();
+    else {
+        const char *error;
+        int64_t n_leaves;
+        Py_BEGIN_ALLOW_THREADS
+        error = walk_tree((const float *)v.buf, n, (int32_t)root, max_depth, parents, queue, leaves, &n_leaves);
+        Py_END_ALLOW_THREADS
+        if (error) PyErr_Format(PyExc_ValueError, "prepared BVH: %s", error);
+        else out = PyBytes_FromStringAndSize((const char *)leaves, (Py_ssize_t)(n_leaves * 4));
+    }
+    free(parents);
+    free(queue);
+    free(leaves);
+    PyBuffer_Release(&v);
+    return out;
+}
+
 /* Vose's alias construction (worker/scene_compile.py: alias_table, whose Python loop this is, step
    for step: the same stacks popped and pushed in the same order and the same double arithmetic, so
    the table's bits are the same). scaled: pmf * n / total (float64, consumed); keep, alias: out. */
@@ -476,6 +549,8 @@ static PyMethodDef methods[] = {
      "sah_cost(nodes, root, packet_width, packet_cost=1.0) -> float"},
     {"check_leaves", (PyCFunction)(void (*)(void))py_check_leaves, METH_VARARGS | METH_KEYWORDS,
      "check_leaves(leaves, prims, packet_width, triangles, spheres) -> None"},
+    {"check_tree", (PyCFunction)(void (*)(void))py_check_tree, METH_VARARGS | METH_KEYWORDS,
+     "check_tree(nodes, root, max_depth) -> bytes"},
     {"alias_fill", (PyCFunction)py_alias_fill, METH_VARARGS, "alias_fill(scaled, keep, alias) -> None"},
     {NULL, NULL, 0, NULL},
 };

@@ -22,8 +22,10 @@ itself) and never reads outside a buffer or loops in the traversal:
   triangle and parallelogram packet and the centre and radius rows of every
   sphere packet equal to this worker's own geometry, bit for bit.
 
+* every used child slot's box finite (no NaN or inf) in every reachable node.
+
 What is not checked is whether the node boxes bound their children: a wrong
-box makes rays miss (a wrong image), not a fault. The format: the magic line,
+(finite) box makes rays miss (a wrong image), not a fault. The format: the magic line,
 the header's length, a JSON header padded with spaces so that the arrays start
 at an `ALIGN`-byte offset, then the ``nodes`` and ``prims`` float32 arrays.
 
@@ -42,6 +44,7 @@ import hashlib
 import json
 import struct
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -78,6 +81,10 @@ try:  # the compiled leaf check (worker/bvh/_refit.c); the numpy one below witho
     from ._refit import check_leaves as _compiled_check
 except ImportError:  # (not built, or an extension built before it had check_leaves)
     _compiled_check = None  # type: ignore[assignment]
+try:  # the compiled tree check (worker/bvh/_refit.c); the numpy walk below without it
+    from ._refit import check_tree as _compiled_tree
+except ImportError:  # (not built, or an extension built before it had check_tree)
+    _compiled_tree = None  # type: ignore[assignment]
 
 MAGIC = b"clfarm-bvh\n"
 FORMAT = 1
@@ -92,6 +99,8 @@ _LEAF_ROWS = {0: TRI_ROWS, 1: SPH_ROWS, 2: PAR_ROWS}
 _STAT_KEYS_MAX = 64
 # Leaves checked at once: at most 8 packets each, 8192 triangle packets of 8 lanes gather 2.4 MB of vertices.
 _CHECK_LEAVES = 1024
+# Leaves past which the compiled check runs as two halves on two threads (a thread start is ~0.1 ms).
+_TWO_THREAD_LEAVES = 4096
 
 
 def _builder_version() -> str:
@@ -209,7 +218,12 @@ def from_bytes(data: bytes | memoryview, triangles: np.ndarray, spheres: np.ndar
 
 def _tree_leaves(nodes: np.ndarray, root: int) -> np.ndarray:
     """The leaf references reachable from ``root``, after checking that the reachable inner
-    nodes form a tree no deeper than the traversal stack allows."""
+    nodes form a tree no deeper than the traversal stack allows and that every used child
+    slot's box is finite. In C where the refit extension is built (worker/bvh/_refit.c
+    check_tree: one pass without the GIL, ~1 ms on the 1.3M-triangle statue against ~8 ms for
+    the numpy walk below); the same checks, the same messages."""
+    if _compiled_tree is not None:
+        return np.frombuffer(_compiled_tree(nodes, root, MAX_WIDE_DEPTH), np.int32)
     n = nodes.size // NODE_FLOATS
     child_col = 6 * WIDE  # the child references follow the six box rows
     children = nodes.reshape(n, NODE_FLOATS)[:, child_col : child_col + WIDE].view(np.int32)
@@ -225,10 +239,14 @@ def _tree_leaves(nodes: np.ndarray, root: int) -> np.ndarray:
     parents = np.bincount(inner, minlength=n)
     if parents.max(initial=0) > 1 or parents[root]:
         raise ValueError("prepared BVH: the nodes do not form a tree")
+    boxes = nodes.reshape(n, NODE_FLOATS)[:, :child_col].reshape(n, 6, WIDE)
     frontier, found, depth = np.array([root]), [], 1
     while frontier.size:
         if depth > MAX_WIDE_DEPTH:
             raise ValueError("prepared BVH: deeper than the traversal stack allows")
+        used = children[frontier] != EMPTY_REF
+        if not np.isfinite(boxes[frontier].transpose(0, 2, 1)[used]).all():
+            raise ValueError("prepared BVH: a node box is not finite")
         refs = children[frontier].ravel()
         found.append(refs[(refs < 0) & (refs != EMPTY_REF)])
         frontier = refs[refs >= 0]
@@ -244,10 +262,39 @@ def _check_leaves(leaves: np.ndarray, rows: np.ndarray, tris: np.ndarray, sph: n
     else with numpy, `_CHECK_LEAVES` leaves at a time. The same checks, the same messages."""
     if _compiled_check is not None:
         leaf_bits = np.ascontiguousarray(leaves, np.int32).view(np.float32)  # (the extension reads float32 buffers)
-        _compiled_check(leaf_bits, np.ascontiguousarray(rows).reshape(-1), rows.shape[1], tris, sph)
+        flat = np.ascontiguousarray(rows).reshape(-1)
+        _on_two_threads(lambda part: _compiled_check(part, flat, rows.shape[1], tris, sph), leaf_bits)
         return
     for at in range(0, len(leaves), _CHECK_LEAVES):
         _check_leaf_chunk(leaves[at : at + _CHECK_LEAVES], rows, tris, sph)
+
+
+def _on_two_threads(check: Callable[[np.ndarray], None], leaves: np.ndarray) -> None:
+    """``check`` of the first and the second half of ``leaves`` at once, the first on a helper
+    thread (the compiled check lets the GIL go: the 1.3M-triangle statue's ~30 ms of gathers
+    take about half the wall time where a core is free, the same CPU time), below
+    `_TWO_THREAD_LEAVES` on this thread alone. The first half's error is raised as this
+    thread's: a ValueError either way."""
+    if len(leaves) < _TWO_THREAD_LEAVES:
+        check(leaves)
+        return
+    mid = len(leaves) // 2
+    failed: list[BaseException] = []
+
+    def first_half() -> None:
+        try:
+            check(leaves[:mid])
+        except BaseException as e:  # (handed to the caller's thread, which raises it)
+            failed.append(e)
+
+    helper = threading.Thread(target=first_half, name="clfarm-check-half", daemon=True)
+    helper.start()
+    try:
+        check(leaves[mid:])
+    finally:
+        helper.join()
+    if failed:
+        raise failed[0]
 
 
 def _check_leaf_chunk(leaves: np.ndarray, rows: np.ndarray, tris: np.ndarray, sph: np.ndarray) -> None:
