@@ -89,6 +89,10 @@ def _corruptions(header, nodes, prims, tris):
         return n
 
     yield "child out of range", header, with_child(n_nodes), prims
+    for what, value, at in (("NaN", np.nan, 3), ("inf", np.inf, 8 + 5), ("-inf", -np.inf, 40 + 7)):
+        n = nodes.copy()  # a box value of a node the root reaches (the root's own): lo x lane 3, hi x lane 5, hi z lane 7
+        n[header["root"] * NODE_FLOATS + at] = value
+        yield f"a {what} box", header, n, prims
     yield "cycle to the root", header, with_child(header["root"]), prims
     yield "a node with two parents", header, with_child(int(kids[r, c]), at=tuple(inner[0])), prims
     lr, lc = leaf[0]
@@ -163,10 +167,10 @@ def _verdict(check, blob: bytes, tris, sph) -> str:
     return "accepted"
 
 
-@pytest.mark.skipif(prepared._compiled_check is None, reason="worker/bvh/_refit.c is not built")
+@pytest.mark.skipif(prepared._compiled_check is None or prepared._compiled_tree is None, reason="worker/bvh/_refit.c is not built")
 def test_the_compiled_leaf_check_gives_the_numpy_checks_verdicts(built, monkeypatch):
-    """_refit.c's check_leaves against prepared.py's numpy check: the same verdict and message
-    for the good blob, every corruption above, and a flipped bit in each row a lane of each kind
+    """_refit.c's check_tree and check_leaves against prepared.py's numpy checks: the same verdict
+    and message for the good blob, every corruption above, and a flipped bit in each row a lane of each kind
     (triangle, sphere, parallelogram) is checked by."""
     tris, sph, pairs, bvh = built
     header, nodes, prims = _parts(prepared.to_bytes(bvh))
@@ -188,7 +192,46 @@ def test_the_compiled_leaf_check_gives_the_numpy_checks_verdicts(built, monkeypa
                 blobs.append((f"kind {kind} row {row} lane {lane} bit {bit}", _blob(header, nodes, p)))
     compiled = [_verdict(prepared.from_bytes, b, tris, sph) for _, b in blobs]
     monkeypatch.setattr(prepared, "_compiled_check", None)
+    monkeypatch.setattr(prepared, "_compiled_tree", None)
     numpy_check = [_verdict(prepared.from_bytes, b, tris, sph) for _, b in blobs]
     for (what, _), c, n in zip(blobs, compiled, numpy_check, strict=True):
         assert c == n, f"{what}: compiled {c!r}, numpy {n!r}"
     assert compiled[0] == "accepted" and compiled.count("accepted") == 1
+
+
+@pytest.mark.skipif(prepared._compiled_check is None, reason="worker/bvh/_refit.c is not built")
+def test_the_leaf_check_on_two_threads_refuses_a_bad_lane_in_either_half(built, monkeypatch):
+    """The compiled leaf check split into halves (as past _TWO_THREAD_LEAVES leaves on a big
+    scene): the good blob accepted, a bad lane in the first half's or the second half's leaves refused."""
+    tris, sph, pairs, bvh = built
+    monkeypatch.setattr(prepared, "_TWO_THREAD_LEAVES", 2)
+    header, nodes, prims = _parts(prepared.to_bytes(bvh))
+    assert prepared.from_bytes(_blob(header, nodes, prims), tris, sph).root == bvh.root
+    first = _kind_packets(bvh, 0)  # (in leaf order: the first packets' leaves come first)
+    for packet in (first[0], first[-1]):
+        p = prims.copy()
+        p[packet + prepared.ROW_TRI_ID * bvh.packet_width] = np.array([len(tris) + 1], np.int32).view(np.float32)[0]
+        with pytest.raises(ValueError, match="primitive id is out of range"):
+            prepared.from_bytes(_blob(header, nodes, p), tris, sph)
+
+
+@pytest.mark.skipif(prepared._compiled_tree is None, reason="worker/bvh/_refit.c is not built")
+def test_the_compiled_tree_check_refuses_hostile_nodes_itself(built):
+    """_refit.c's check_tree called directly (what from_bytes hands it is already sized, so these
+    reach it only here): a short nodes buffer, a root past the nodes, a child out of range, a NaN box."""
+    _, _, _, bvh = built
+    nodes = bvh.nodes.copy()
+    leaves = np.frombuffer(prepared._compiled_tree(nodes, bvh.root, prepared.MAX_WIDE_DEPTH), np.int32)
+    assert np.array_equal(np.sort(leaves), np.sort(prepared._numpy_tree_leaves(nodes, bvh.root)))
+    with pytest.raises(ValueError, match="bad array sizes"):
+        prepared._compiled_tree(nodes[:-1], bvh.root, prepared.MAX_WIDE_DEPTH)
+    with pytest.raises(ValueError, match="root out of range"):
+        prepared._compiled_tree(nodes, len(nodes) // NODE_FLOATS, prepared.MAX_WIDE_DEPTH)
+    bad = nodes.copy()
+    _children(bad)[bvh.root, 0] = len(nodes) // NODE_FLOATS + 7
+    with pytest.raises(ValueError, match="child reference is out of range"):
+        prepared._compiled_tree(bad, bvh.root, prepared.MAX_WIDE_DEPTH)
+    bad = nodes.copy()
+    bad[bvh.root * NODE_FLOATS + 17] = np.nan
+    with pytest.raises(ValueError, match="not finite"):
+        prepared._compiled_tree(bad, bvh.root, prepared.MAX_WIDE_DEPTH)

@@ -40,8 +40,8 @@
  *     A fetched (untrusted) tree's inner nodes, as prepared.py's numpy _tree_leaves checks
  *     them: every child reference of every node in range, each node the child of at most one
  *     node and the root of none (so the reachable nodes form a tree: no cycles), no deeper
- *     than max_depth levels, and the six box values of every used child slot of every
- *     reachable node finite (a NaN or inf box is refused). Returns the reachable leaf
+ *     than max_depth levels, and every box value of every reachable node finite (a NaN or
+ *     inf box is refused; the builder writes lo 1, hi -1 in an empty slot). Returns the reachable leaf
  *     references (int32 bytes, level by level as the numpy walk finds them).
 
  *   alias_fill(scaled, keep, alias) -> None
@@ -443,11 +443,11 @@ static const char *walk_tree(const float *nodes, int64_t n, int32_t root, int ma
         if (depth > max_depth) return "deeper than the traversal stack allows";
         for (int64_t end = tail; head < end; head++) {
             const float *nd = nodes + (int64_t)queue[head] * NODE_FLOATS;
+            for (int a = 0; a < 6 * WIDE; a++) /* (an empty slot's too: the builder writes lo 1, hi -1 there) */
+                if (!isfinite(nd[a])) return "a node box is not finite";
             for (int c = 0; c < WIDE; c++) {
                 int32_t ref = child_ref(nd, c);
                 if (ref == EMPTY_REF) continue;
-                for (int a = 0; a < 3; a++)
-                    if (!isfinite(nd[LO_ROW[a] + c]) || !isfinite(nd[HI_ROW[a] + c])) return "a node box is not finite";
                 if (ref < 0) leaves[(*n_leaves)++] = ref;
                 else queue[tail++] = ref; /* (each node queued once: it has one parent) */
             }

@@ -22,7 +22,7 @@ itself) and never reads outside a buffer or loops in the traversal:
   triangle and parallelogram packet and the centre and radius rows of every
   sphere packet equal to this worker's own geometry, bit for bit.
 
-* every used child slot's box finite (no NaN or inf) in every reachable node.
+* every box value of every reachable node finite (no NaN or inf; an empty slot's too).
 
 What is not checked is whether the node boxes bound their children: a wrong
 (finite) box makes rays miss (a wrong image), not a fault. The format: the magic line,
@@ -218,12 +218,17 @@ def from_bytes(data: bytes | memoryview, triangles: np.ndarray, spheres: np.ndar
 
 def _tree_leaves(nodes: np.ndarray, root: int) -> np.ndarray:
     """The leaf references reachable from ``root``, after checking that the reachable inner
-    nodes form a tree no deeper than the traversal stack allows and that every used child
-    slot's box is finite. In C where the refit extension is built (worker/bvh/_refit.c
+    nodes form a tree no deeper than the traversal stack allows and that their boxes are
+    finite. In C where the refit extension is built (worker/bvh/_refit.c
     check_tree: one pass without the GIL, ~1 ms on the 1.3M-triangle statue against ~8 ms for
     the numpy walk below); the same checks, the same messages."""
     if _compiled_tree is not None:
         return np.frombuffer(_compiled_tree(nodes, root, MAX_WIDE_DEPTH), np.int32)
+    return _numpy_tree_leaves(nodes, root)
+
+
+def _numpy_tree_leaves(nodes: np.ndarray, root: int) -> np.ndarray:
+    """`_tree_leaves` with numpy, a level of the tree at a time."""
     n = nodes.size // NODE_FLOATS
     child_col = 6 * WIDE  # the child references follow the six box rows
     children = nodes.reshape(n, NODE_FLOATS)[:, child_col : child_col + WIDE].view(np.int32)
@@ -244,8 +249,7 @@ def _tree_leaves(nodes: np.ndarray, root: int) -> np.ndarray:
     while frontier.size:
         if depth > MAX_WIDE_DEPTH:
             raise ValueError("prepared BVH: deeper than the traversal stack allows")
-        used = children[frontier] != EMPTY_REF
-        if not np.isfinite(boxes[frontier].transpose(0, 2, 1)[used]).all():
+        if not np.isfinite(boxes[frontier]).all():  # (empty slots too: the builder writes lo 1, hi -1 there)
             raise ValueError("prepared BVH: a node box is not finite")
         refs = children[frontier].ravel()
         found.append(refs[(refs < 0) & (refs != EMPTY_REF)])
