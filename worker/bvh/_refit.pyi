@@ -24,6 +24,10 @@ def sah_cost(nodes: np.ndarray, root: int, packet_width: int, packet_cost: float
 def check_leaves(leaves: np.ndarray, prims: np.ndarray, packet_width: int, triangles: np.ndarray, spheres: np.ndarray) -> None:
     """A fetched tree's leaves (int32 references as float32 bits) against the geometry; ValueError "prepared BVH: ..." if off."""
 
+def check_tree(nodes: np.ndarray, root: int, max_depth: int) -> bytes:
+    """A fetched tree's inner nodes (references in range, a tree, at most ``max_depth`` levels, finite boxes): its
+    reachable leaf references as int32 bytes; ValueError "prepared BVH: ..." if off."""
+
 def alias_fill(scaled: np.ndarray, keep: np.ndarray, alias: np.ndarray) -> None:
     """Vose's loop (worker/scene_compile.py alias_table's, step for step): ``scaled`` float64 (consumed), ``keep``
     float64 and ``alias`` int32 of its length, set where the loop sets them; TypeError for other buffers."""
