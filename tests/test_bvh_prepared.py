@@ -207,8 +207,8 @@ def test_the_leaf_check_on_two_threads_refuses_a_bad_lane_in_either_half(built, 
     monkeypatch.setattr(prepared, "_TWO_THREAD_LEAVES", 2)
     header, nodes, prims = _parts(prepared.to_bytes(bvh))
     assert prepared.from_bytes(_blob(header, nodes, prims), tris, sph).root == bvh.root
-    first = _kind_packets(bvh, 0)  # (in leaf order: the first packets' leaves come first)
-    for packet in (first[0], first[-1]):
+    first = _kind_packets(bvh, 0)
+    for packet in (min(first), max(first)):  # (the check takes the leaves in prims order: one in each half)
         p = prims.copy()
         p[packet + prepared.ROW_TRI_ID * bvh.packet_width] = np.array([len(tris) + 1], np.int32).view(np.float32)[0]
         with pytest.raises(ValueError, match="primitive id is out of range"):

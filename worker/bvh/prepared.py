@@ -265,7 +265,10 @@ def _check_leaves(leaves: np.ndarray, rows: np.ndarray, tris: np.ndarray, sph: n
     so a fetched 1.3M-triangle BVH is checked in ~0.03 s while the scene buffers are made);
     else with numpy, `_CHECK_LEAVES` leaves at a time. The same checks, the same messages."""
     if _compiled_check is not None:
-        leaf_bits = np.ascontiguousarray(leaves, np.int32).view(np.float32)  # (the extension reads float32 buffers)
+        # in the order of their packets in prims: one sweep through it (the tree walk's order comes in a few
+        # interleaved runs); on the 1.3M statue ~1 ms of sort for ~9 CPU-ms less of the check (~32 -> ~23)
+        by_offset = np.argsort(~leaves.astype(np.int32) & ((1 << _OFFSET_BITS) - 1), kind="stable")
+        leaf_bits = np.ascontiguousarray(leaves[by_offset], np.int32).view(np.float32)  # (the extension reads float32 buffers)
         flat = np.ascontiguousarray(rows).reshape(-1)
         _on_two_threads(lambda part: _compiled_check(part, flat, rows.shape[1], tris, sph), leaf_bits)
         return
