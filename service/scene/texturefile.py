@@ -11,7 +11,7 @@ does), or holds non-finite values, raises `TextureFileError` with the reason.
 Decoding is bounded: with ``max_texels`` the header's width × height is checked
 before a pixel is decoded, so a small compressed file that claims a huge
 image (a PNG or EXR bomb) is refused at its header. `texture_problem` is the
-API's check: the header, then the whole decode a worker would do.
+API's check: the header, then the whole decode a worker would do, a band of rows at a time.
 """
 
 from __future__ import annotations
@@ -68,10 +68,48 @@ def texture_problem(source: bytes | Path, format: str, max_texels: int) -> tuple
         w, h = texture_size(source, format)
         if w * h > max_texels:
             return w * h, None
-        load_texture(source, format, "linear", max_texels=max_texels)
+        if isinstance(source, Path):
+            _decode_in_bands(str(source))
+        else:
+            bytes_to_file(source, _decode_in_bands, "." + format)
     except TextureFileError as e:
         return 0, str(e)
     return w * h, None
+
+
+BAND_TEXELS = 1 << 20
+"""Texels `texture_problem` decodes at once (12 MiB of float RGB): the whole image never sits in
+memory, so a small PNG of max_texture_texels zeros (186 KB for 8000×8000) costs the API ~12 MiB to
+check, not the 1.5 GiB its full float decode took, once per submission and per concurrent request."""
+
+
+def _decode_in_bands(path: str) -> None:
+    """Decode the whole image as `load_texture` does (every pixel, the decoder's errors, finite
+    values), a band of rows (or of tile rows) at a time; `TextureFileError` with the reason."""
+    import OpenImageIO as oiio
+
+    inp = _open(path)
+    try:
+        spec = inp.spec()
+        if spec.width < 1 or spec.height < 1:
+            raise TextureFileError("the image has no pixels")
+        chend = min(spec.nchannels, 3)
+        step = max(1, BAND_TEXELS // spec.width)
+        if spec.tile_width > 0:  # tiled (EXR, TIFF): bands of whole tile rows
+            step = max(1, step // spec.tile_height) * spec.tile_height
+        y_end = spec.y + spec.height
+        for y in range(spec.y, y_end, step):
+            y1 = min(y + step, y_end)
+            if spec.tile_width > 0:
+                px = inp.read_tiles(0, 0, spec.x, spec.x + spec.width, y, y1, spec.z, spec.z + max(1, spec.depth), 0, chend, oiio.FLOAT)
+            else:
+                px = inp.read_scanlines(0, 0, y, y1, spec.z, 0, chend, oiio.FLOAT)
+            if px is None or inp.has_error:
+                raise TextureFileError(f"cannot decode the image (truncated or corrupt): {_first_line(inp.geterror())}")
+            if not np.all(np.isfinite(px)):
+                raise TextureFileError("the image holds non-finite values")
+    finally:
+        inp.close()
 
 
 def srgb_to_linear(c: np.ndarray) -> np.ndarray:

@@ -1,0 +1,55 @@
+"""Resource-exhaustion attacks on a real API (real redis-server and uvicorn, `api_farm`): what a small
+upload or request can make the API hold. Each is refused early or bounded; the API's peak RSS
+(/proc/PID/status VmHWM) is the measure, read before and after the request.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+
+import httpx
+import pytest
+from farm_fixtures import api_farm, tiny_scene  # noqa: F401
+
+
+@pytest.fixture(scope="module")
+def http(api_farm):
+    with httpx.Client(base_url=api_farm.url, timeout=120) as c:
+        yield c
+
+
+def peak_rss_mib(pid: int) -> float:
+    """The process's peak resident set so far (VmHWM), MiB."""
+    with open(f"/proc/{pid}/status") as f:
+        line = next(line for line in f if line.startswith("VmHWM:"))
+    return int(line.split()[1]) / 1024
+
+
+def zero_png(width: int, height: int) -> bytes:
+    """An 8-bit RGB PNG of zeros: a few hundred KB that decode to width × height texels."""
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+    z = zlib.compressobj(9)
+    row = b"\0" * (1 + 3 * width)
+    idat = b"".join(z.compress(row) for _ in range(height)) + z.flush()
+    head = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", head) + chunk(b"IDAT", idat) + chunk(b"IEND", b"")
+
+
+def test_checking_a_png_of_zeros_within_max_texture_texels_does_not_hold_its_decode(api_farm, http):
+    # 4096² texels: 192 MiB as float RGB. The check once decoded it whole (and copied it): ~2.5×
+    # that in the API for a 50 KB upload, per submission and per concurrent request.
+    png = zero_png(4096, 4096)
+    assert len(png) < 200_000
+    r = http.post("/v1/assets", content=png)
+    assert r.status_code == 201, r.text
+    scene = tiny_scene(name="zero-png")
+    scene["materials"]["red"] = {"type": "diffuse", "reflectance": {"type": "image", "asset": r.json()["sha256"], "format": "png"}}
+    before = peak_rss_mib(api_farm.api.pid)
+    r = http.post("/v1/jobs", json=scene)
+    assert r.status_code == 201, r.text  # a valid image: accepted
+    grew = peak_rss_mib(api_farm.api.pid) - before
+    assert grew < 96, f"the API's peak RSS grew {grew:.0f} MiB checking a 4096x4096 PNG"
