@@ -5,12 +5,15 @@ upload or request can make the API hold. Each is refused early or bounded; the A
 
 from __future__ import annotations
 
+import gzip
 import struct
 import zlib
 
 import httpx
 import pytest
 from farm_fixtures import api_farm, tiny_scene  # noqa: F401
+
+TRANSFER = {"points": [[0, 1, 1, 1, 0], [1, 1, 1, 1, 0.5]]}
 
 
 @pytest.fixture(scope="module")
@@ -53,3 +56,31 @@ def test_checking_a_png_of_zeros_within_max_texture_texels_does_not_hold_its_dec
     assert r.status_code == 201, r.text  # a valid image: accepted
     grew = peak_rss_mib(api_farm.api.pid) - before
     assert grew < 96, f"the API's peak RSS grew {grew:.0f} MiB checking a 4096x4096 PNG"
+
+
+def test_checking_a_gzip_nrrd_of_zeros_within_max_volume_voxels_holds_the_grid_once(api_farm, http):
+    # 256³ uint8 zeros: 16 MiB inflated from a 16 KB upload. The check once held the inflated
+    # bytes twice, a copy per reader (slice, BytesIO, pynrrd) and the float32 grid (4×): +59 MiB here, now +11.
+    head = b"NRRD0004\ntype: uint8\ndimension: 3\nsizes: 256 256 256\nendian: little\nencoding: gzip\n\n"
+    r = http.post("/v1/assets", content=head + gzip.compress(b"\0" * 256**3, 6))
+    assert r.status_code == 201, r.text
+    scene = tiny_scene(name="zero-grid")
+    scene["integrator"] = {"type": "volume", "spp": 1}
+    scene["volume"] = {"asset": r.json()["sha256"], "format": "nrrd", "step": 0.05, "transfer": TRANSFER}
+    before = peak_rss_mib(api_farm.api.pid)
+    r = http.post("/v1/jobs", json=scene)
+    assert r.status_code == 201, r.text
+    grew = peak_rss_mib(api_farm.api.pid) - before
+    assert grew < 32, f"the API's peak RSS grew {grew:.0f} MiB checking a 256³ uint8 grid (16 MiB)"
+
+
+def test_a_gzip_nrrd_that_inflates_short_of_its_sizes_is_refused(http):
+    head = b"NRRD0004\ntype: float\ndimension: 3\nsizes: 5 4 3\nendian: big\nencoding: gzip\n\n"
+    r = http.post("/v1/assets", content=head + gzip.compress(b"\0" * 236))  # 240 needed
+    sha = r.json()["sha256"]
+    scene = tiny_scene(name="short-grid")
+    scene["integrator"] = {"type": "volume", "spp": 1}
+    scene["volume"] = {"asset": sha, "format": "nrrd", "step": 0.05, "transfer": TRANSFER}
+    r = http.post("/v1/jobs", json=scene)
+    assert r.status_code == 422, r.text
+    assert any(e.startswith("volume.asset:") and "240" in e for e in r.json()["errors"]), r.json()

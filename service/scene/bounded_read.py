@@ -29,12 +29,13 @@ class Corrupt(ValueError):
     """The compressed stream does not decode, or ends early."""
 
 
-def inflate(data: bytes, codec: str, limit: int) -> bytes:
+def inflate(data: bytes, codec: str, limit: int) -> bytearray:
     """The decompressed ``data`` (``gzip`` or ``bzip2``), at most ``limit`` bytes.
 
     Raises `TooLarge` as soon as the output would pass ``limit`` and `Corrupt`
     when the stream is malformed or ends before its end-of-stream marker.
-    Bytes after the end of the stream are ignored (as pynrrd does).
+    Bytes after the end of the stream are ignored (as pynrrd does). The buffer it filled is
+    returned as it is (a bytearray): a copy to ``bytes`` held the grid twice at its peak.
     """
     if codec not in CODECS:
         raise ValueError(f"unknown codec {codec!r} (one of {', '.join(CODECS)})")
@@ -78,4 +79,4 @@ def inflate(data: bytes, codec: str, limit: int) -> bytes:
         raise Corrupt(f"the {codec} data does not decode ({e})") from None
     if not done:
         raise Corrupt(f"the {codec} data ends early (truncated)")
-    return bytes(out)
+    return out

@@ -123,11 +123,12 @@ def _read_nrrd(data: bytes, dims: tuple[int, int, int]) -> np.ndarray:
             raw = inflate(stream.read(), encoding, expected + max(byte_skip, 0))
         except (TooLarge, Corrupt) as e:
             raise VolumeFileError(f"the NRRD data: {e}") from None
-        raw = raw[len(raw) - expected :] if byte_skip == -1 else raw[byte_skip:]
-        for k in ("byteskip", "byte skip", "lineskip", "line skip"):
-            header.pop(k, None)
-        header["encoding"] = "raw"
-        stream = io.BytesIO(raw)
+        # The grid is a view of the inflated buffer, not a copy of it (a slice, a BytesIO and
+        # pynrrd's read each copied it: a 128 KB gzip of 512³ zeros held ~4 of 128 MiB).
+        offset = len(raw) - expected if byte_skip == -1 else byte_skip
+        if offset < 0 or len(raw) - offset < expected:
+            raise VolumeFileError(f"the NRRD data inflates to {len(raw)} bytes; sizes {dims} of {dtype} need {expected}")
+        return np.frombuffer(raw, dtype=dtype, count=math.prod(dims), offset=offset).reshape(dims[::-1])
     try:
         return nrrd.read_data(header, stream, index_order="C")
     except Exception as e:
@@ -159,6 +160,34 @@ def _positive(dims, what: str) -> None:
 
 def load_grid(data: bytes, volume: Volume, max_voxels: int | None = None) -> np.ndarray:
     """The density grid (before ``density_scale``) as float32 [z, y, x]."""
+    out = np.ascontiguousarray(_stored_grid(data, volume, max_voxels), dtype=np.float32)
+    if not np.all(np.isfinite(out)):
+        raise VolumeFileError("the grid holds NaN or infinite values")
+    return out
+
+
+FINITE_CHECK_VOXELS = 1 << 22
+"""Voxels `grid_problem` checks for finite values at once."""
+
+
+def grid_problem(data: bytes, volume: Volume, max_voxels: int) -> str | None:
+    """Why the grid in ``data`` cannot be used, or None: the whole grid is read (bounded) as a worker reads it,
+    but kept in its stored type, its values checked a slab at a time: the API never holds the float32 copy
+    (a uint8 grid's is four times the grid) nor a mask of the whole grid."""
+    try:
+        grid = _stored_grid(data, volume, max_voxels)
+        if grid.dtype.kind == "f":  # integers are always finite
+            flat = grid.reshape(-1)
+            for start in range(0, flat.size, FINITE_CHECK_VOXELS):
+                if not np.all(np.isfinite(flat[start : start + FINITE_CHECK_VOXELS])):
+                    raise VolumeFileError("the grid holds NaN or infinite values")
+    except VolumeFileError as e:
+        return str(e)
+    return None
+
+
+def _stored_grid(data: bytes, volume: Volume, max_voxels: int | None) -> np.ndarray:
+    """The grid [z, y, x] in the type it is stored in, its size and type checked."""
     dims = grid_dims(data, volume)
     if max_voxels is not None:
         try:
@@ -189,16 +218,4 @@ def load_grid(data: bytes, volume: Volume, max_voxels: int | None = None) -> np.
             raise VolumeFileError(f"the NRRD file has type {grid.dtype}; a volume needs real numbers")
         if grid.shape != (nz, ny, nx):
             raise VolumeFileError(f"the NRRD data has shape {grid.shape}, expected {(nz, ny, nx)}")
-    out = np.ascontiguousarray(grid, dtype=np.float32)
-    if not np.all(np.isfinite(out)):
-        raise VolumeFileError("the grid holds NaN or infinite values")
-    return out
-
-
-def grid_problem(data: bytes, volume: Volume, max_voxels: int) -> str | None:
-    """Why the grid in ``data`` cannot be used, or None: the whole grid is read (bounded) as a worker reads it."""
-    try:
-        load_grid(data, volume, max_voxels)
-    except VolumeFileError as e:
-        return str(e)
-    return None
+    return grid
