@@ -155,8 +155,12 @@ def _bounded_composition(steps: list, info: ValidationInfo) -> list:
     return steps
 
 
-Transform = Annotated[list[TransformStep], AfterValidator(_bounded_composition)]
-"""Transform steps, applied in order; their composed matrix's entries are bounded by ``max_coordinate``."""
+MAX_TRANSFORM_STEPS = 1024
+"""Steps of one transform: a million of them (~60 MB of JSON) took the API 97 s and 3.5 GiB to accept."""
+
+Transform = Annotated[list[TransformStep], Field(max_length=MAX_TRANSFORM_STEPS), AfterValidator(_bounded_composition)]
+"""Transform steps (at most ``MAX_TRANSFORM_STEPS``), applied in order; their composed matrix's entries are bounded by
+``max_coordinate``."""
 
 
 def normal_matrix(m: np.ndarray) -> np.ndarray:
