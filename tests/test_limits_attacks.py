@@ -84,3 +84,29 @@ def test_a_gzip_nrrd_that_inflates_short_of_its_sizes_is_refused(http):
     r = http.post("/v1/jobs", json=scene)
     assert r.status_code == 422, r.text
     assert any(e.startswith("volume.asset:") and "240" in e for e in r.json()["errors"]), r.json()
+
+
+def test_a_transform_of_many_steps_is_refused_naming_its_bound(http):
+    # 10^6 steps of scale 1 (15 MB of JSON) were accepted after 97 s and 3.5 GiB in the API.
+    scene = tiny_scene(name="steps")
+    scene["shapes"][0]["transform"] = [{"scale": 1.0}] * 5000
+    r = http.post("/v1/jobs", json=scene)
+    assert r.status_code == 422, r.text
+    assert any(e.startswith("shapes[0].transform:") and "at most 1024" in e for e in r.json()["errors"]), r.json()
+
+
+def test_too_many_materials_are_refused_and_an_unknown_one_lists_a_few(api_farm):
+    # 10^6 materials took 50 s and 3 GiB to refuse, with an error listing every name (MBs).
+    with httpx.Client(base_url=api_farm.url, timeout=120) as http:
+        scene = tiny_scene(name="mats")
+        scene["materials"] = {f"m{i}": {"type": "diffuse", "reflectance": [0.5, 0.5, 0.5]} for i in range(101)}
+        scene["shapes"][0]["material"] = "nope"
+        r = http.post("/v1/jobs", json=scene)
+        assert r.status_code == 422, r.text
+        (error,) = [e for e in r.json()["errors"] if e.startswith("shapes[0].material:")]
+        assert "(101 in all)" in error and len(error) < 400, error
+        many = tiny_scene(name="many-mats")
+        many["materials"] = {f"m{i}": {"type": "diffuse"} for i in range(100_001)}
+        r = http.post("/v1/jobs", json=many)
+        assert r.status_code == 422, r.text
+        assert r.json()["errors"] == ["materials: 100001 materials exceed the limit max_materials=100000"], r.json()

@@ -53,6 +53,7 @@ FIELD_LIMITS: dict[str, tuple[str, ...]] = {
     # The whole document's nesting depth is counted on its JSON text (service/scene/json_limits.py).
     "Scene.shapes": ("max_shapes", "max_spheres", "max_triangles", "max_json_depth"),
     "Scene.lights": ("max_lights",),
+    "Scene.materials": ("max_materials",),
     "Mesh.vertices": ("max_inline_vertices", "max_coordinate"),
     "Mesh.file": ("max_triangles", "max_coordinate"),
     "Mesh.asset": ("max_triangles", "max_coordinate"),

@@ -144,6 +144,9 @@ def count_problems(data: Any, limits: Limits) -> list[str]:
             errors.append(f"shapes: {spheres} spheres exceed the limit max_spheres={limits.max_spheres}")
         if triangles > limits.max_triangles:
             errors.append(f"shapes: {triangles} triangles exceed the limit max_triangles={limits.max_triangles}")
+    materials = data.get("materials")  # counted before a million of them are validated (~50 s, 3 GiB)
+    if isinstance(materials, dict) and len(materials) > limits.max_materials:
+        errors.append(f"materials: {len(materials)} materials exceed the limit max_materials={limits.max_materials}")
     lights = data.get("lights")
     if isinstance(lights, list) and len(lights) > limits.max_lights:
         errors.append(f"lights: {len(lights)} lights exceed the limit max_lights={limits.max_lights}")

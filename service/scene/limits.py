@@ -26,6 +26,7 @@ class Limits(BaseModel):
     )
     max_spheres: int = Field(default=1_000_000, ge=0, description="spheres among the shapes")
     max_shapes: int = Field(default=100_000, ge=1, description="entries of shapes")
+    max_materials: int = Field(default=100_000, ge=1, description="entries of materials")
     max_lights: int = Field(default=10_000, ge=0, description="entries of lights (area lights, being shapes, do not count)")
     max_inline_vertices: int = Field(default=2_000_000, ge=3, description="vertices of one inline mesh")
     max_volume_voxels: int = Field(default=512**3, ge=1, description="voxels of the volume's grid (nx × ny × nz)")

@@ -32,6 +32,7 @@ from .types import ContractModel
 from .volume import Volume
 
 DEFAULT_MATERIAL = "default"
+KNOWN_SHOWN = 20  # material names an unknown-material error lists
 
 
 class Scene(ContractModel):
@@ -69,8 +70,12 @@ class Scene(ContractModel):
         for i, shape in enumerate(self.shapes):
             if isinstance(shape.material, str):
                 if shape.material not in self.materials and shape.material != DEFAULT_MATERIAL:
-                    known = ", ".join(sorted(self.materials)) or "none defined"
+                    names = sorted(self.materials)  # a few: the message is not the whole dictionary
+                    known = ", ".join(names[:KNOWN_SHOWN]) + (f", ... ({len(names)} in all)" if len(names) > KNOWN_SHOWN else "")
+                    known = known or "none defined"
                     errors.append(((f"shapes[{i}].material",), f"unknown material '{shape.material}' (known: {known})"))
+        if len(self.materials) > limits.max_materials:
+            errors.append((("materials",), f"{len(self.materials)} materials exceed the limit max_materials={limits.max_materials}"))
         if len(self.shapes) > limits.max_shapes:
             errors.append((("shapes",), f"{len(self.shapes)} shapes exceed the limit max_shapes={limits.max_shapes}"))
         n_spheres = sum(isinstance(s, Sphere) for s in self.shapes)
