@@ -145,7 +145,7 @@ class AssetChecks:
 
     def _mesh(self, sha: str, fmt: str) -> Fact:
         try:
-            mesh = load_mesh(self._bytes(sha), fmt, max_coordinate=self.limits.max_coordinate)
+            mesh = load_mesh(self._bytes(sha), fmt, max_coordinate=self.limits.max_coordinate, max_triangles=self.limits.max_triangles)
         except MeshFileError as e:
             return Fact(problem=str(e))
         return Fact(count=int(mesh.faces.shape[0]))

@@ -11,9 +11,16 @@ import zlib
 
 import httpx
 import pytest
-from farm_fixtures import api_farm, tiny_scene  # noqa: F401
+from farm_fixtures import start_farm, tiny_scene
 
 TRANSFER = {"points": [[0, 1, 1, 1, 0], [1, 1, 1, 1, 0.5]]}
+
+
+@pytest.fixture(scope="module")
+def api_farm(tmp_path_factory):
+    """Redis and the API, no workers; max_triangles 10^6, so an OBJ of a few MB can pass it."""
+    with start_farm(tmp_path_factory.mktemp("attacks"), workers=0, env={"CLFARM_LIMIT_MAX_TRIANGLES": "1000000"}) as farm:
+        yield farm
 
 
 @pytest.fixture(scope="module")
@@ -110,3 +117,20 @@ def test_too_many_materials_are_refused_and_an_unknown_one_lists_a_few(api_farm)
         r = http.post("/v1/jobs", json=many)
         assert r.status_code == 422, r.text
         assert r.json()["errors"] == ["materials: 100001 materials exceed the limit max_materials=100000"], r.json()
+
+
+def test_an_obj_beyond_max_triangles_is_refused_from_its_count(api_farm, http):
+    # One face line of 3×10^6 corners (18 MB): 3×10^6 - 2 triangles, past this farm's 10^6. The check
+    # once parsed and fan-triangulated it (arrays of ~40× the file) before the count refused it.
+    obj = b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf " + b"1 2 3 " * 1_000_000 + b"\n"
+    with httpx.Client(base_url=api_farm.url, timeout=120) as client:
+        r = client.post("/v1/assets", content=obj)
+        assert r.status_code == 201, r.text
+        scene = tiny_scene(name="fan")
+        scene["shapes"].append({"type": "mesh", "asset": r.json()["sha256"], "format": "obj"})
+        before = peak_rss_mib(api_farm.api.pid)
+        r = client.post("/v1/jobs", json=scene)
+        grew = peak_rss_mib(api_farm.api.pid) - before
+    assert r.status_code == 422, r.text
+    assert any(e.startswith("shapes[3].asset:") and "max_triangles=" in e for e in r.json()["errors"]), r.json()
+    assert grew < 64, f"the API's peak RSS grew {grew:.0f} MiB refusing an 18 MB OBJ"

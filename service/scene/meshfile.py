@@ -91,8 +91,9 @@ def _read(source: str | Path | bytes) -> bytes:
     return path.read_bytes()
 
 
-def load_mesh(source: str | Path | bytes, format: str, max_coordinate: float | None = None) -> MeshData:
-    """Load an OBJ or PLY mesh from a path or from the file's bytes."""
+def load_mesh(source: str | Path | bytes, format: str, max_coordinate: float | None = None, max_triangles: int | None = None) -> MeshData:
+    """Load an OBJ or PLY mesh from a path or from the file's bytes. With ``max_triangles``, an OBJ
+    whose faces make more triangles is refused from the scanner's count, before any array is made."""
     fmt = format.lower()
     if fmt not in ("obj", "ply"):
         raise MeshFileError(f"unsupported mesh format {format!r} (obj or ply)")
@@ -100,7 +101,7 @@ def load_mesh(source: str | Path | bytes, format: str, max_coordinate: float | N
     named = "" if isinstance(source, (bytes, bytearray)) else f"{source}: "  # bytes: the caller names the file
     try:
         try:
-            mesh = _obj_fast(data) if fmt == "obj" else _ply_fast(data)
+            mesh = _obj_fast(data, max_triangles) if fmt == "obj" else _ply_fast(data)
         except _Unsupported:
             mesh = _load_general(data, fmt)
     except MeshFileError as e:
@@ -289,8 +290,8 @@ def _obj_vectors(buf, starts, ends, mask, skip: int, width: int, what: str) -> n
     return flat[first[:, None] + np.arange(width)[None, :]]
 
 
-def _obj_fast(data: bytes) -> MeshData:
-    scanned = _obj_scan_c(data)
+def _obj_fast(data: bytes, max_triangles: int | None = None) -> MeshData:
+    scanned = _obj_scan_c(data, max_triangles=max_triangles)
     v, vt, vn, idx, corners = scanned if scanned is not None else _obj_scan_numpy(data)
     return _obj_mesh(v, vt, vn, idx, corners)
 
@@ -303,7 +304,7 @@ _OBJ_SPLIT_BYTES = 4 << 20
 _OBJSCAN_TAKES_PARTS = _objscan is not None and "base=" in (_objscan.fill.__doc__ or "")
 
 
-def _obj_scan_c(data: bytes, split_bytes: int = _OBJ_SPLIT_BYTES):
+def _obj_scan_c(data: bytes, split_bytes: int = _OBJ_SPLIT_BYTES, max_triangles: int | None = None):
     """`_obj_scan_numpy`'s arrays from the C scanner (service/scene/_objscan.c: one pass,
     without the GIL, ~8x faster), or None where it is not built or leaves the file to numpy
     (anything but the plain layout: numpy then names the reason, or hands it to trimesh).
@@ -322,6 +323,10 @@ def _obj_scan_c(data: bytes, split_bytes: int = _OBJ_SPLIT_BYTES):
             return None  # no faces, or two corner layouts: the numpy reader says which
         k = layouts.pop()
         n_v, n_vt, n_vn, n_f, n_corners = (sum(c[i] for c in counted) for i in range(5))
+        # Fan triangulation makes corners - 2 triangles of a face. Refused here, a 60 MB line of
+        # 3e7 corners costs one scan, not the 2.4 GiB of arrays its parse held before the count.
+        if max_triangles is not None and n_corners - 2 * n_f > max_triangles:
+            raise MeshFileError(f"the faces make {n_corners - 2 * n_f} triangles, more than the limit max_triangles={max_triangles}")
         v, vt, vn = np.empty((n_v, 3)), np.empty((n_vt, 2)), np.empty((n_vn, 3))
         idx, sizes = np.empty((n_corners, k), np.int64), np.empty(n_f, np.int64)
         jobs, at = [], [0, 0, 0, 0, 0]  # each part fills its own rows; relative indices count back over the parts before
