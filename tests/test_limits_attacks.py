@@ -6,12 +6,15 @@ upload or request can make the API hold. Each is refused early or bounded; the A
 from __future__ import annotations
 
 import gzip
+import json
 import struct
+import time
 import zlib
 
 import httpx
 import pytest
 from farm_fixtures import start_farm, tiny_scene
+from gltf_builder import quad_builder
 
 TRANSFER = {"points": [[0, 1, 1, 1, 0], [1, 1, 1, 1, 0.5]]}
 
@@ -134,3 +137,27 @@ def test_an_obj_beyond_max_triangles_is_refused_from_its_count(api_farm, http):
     assert r.status_code == 422, r.text
     assert any(e.startswith("shapes[3].asset:") and "max_triangles=" in e for e in r.json()["errors"]), r.json()
     assert grew < 64, f"the API's peak RSS grew {grew:.0f} MiB refusing an 18 MB OBJ"
+
+
+def test_a_gltf_of_many_nodes_is_read_without_pygltflib_decoding_each(http):
+    # A chain of 3×10^4 nodes (0.6 MB): pygltflib's dataclass decoding (~2 ms a node) held an API
+    # thread ~60 s before the node walk refused it at depth 128; json.loads reads it at once.
+    doc = quad_builder().doc([0])
+    doc["nodes"] = [{"children": [i + 1]} for i in range(30_000)] + [{"mesh": 0}]
+    r = http.post("/v1/assets", content=json.dumps(doc).encode())
+    assert r.status_code == 201, r.text
+    start = time.monotonic()
+    r = http.post("/v1/jobs", json={"import": {"format": "gltf", "asset": r.json()["sha256"], "name": "chain.gltf"}})
+    took = time.monotonic() - start
+    assert r.status_code == 422, r.text
+    assert r.json()["errors"] == ["nodes[129]: the node tree is deeper than 128 levels"], r.json()
+    assert took < 15, f"{took:.0f} s to refuse a 0.6 MB glTF"
+
+
+def test_a_glb_chunk_that_runs_past_the_file_is_refused_naming_the_chunk(http):
+    body = json.dumps(quad_builder().doc([0])).encode()
+    glb = b"glTF" + struct.pack("<II", 2, 12 + 8 + len(body)) + struct.pack("<II", len(body) + 100, 0x4E4F534A) + body
+    r = http.post("/v1/assets", content=glb)
+    r = http.post("/v1/jobs", json={"import": {"format": "gltf", "asset": r.json()["sha256"], "name": "cut.glb"}})
+    assert r.status_code == 422, r.text
+    assert any("runs past the file's end" in e for e in r.json()["errors"]), r.json()

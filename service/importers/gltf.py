@@ -1,6 +1,6 @@
 """glTF 2.0 (``.gltf`` with its files, or ``.glb``) → a clfarm scene.
 
-pygltflib parses the container (the GLB's chunks, the JSON); everything after
+`parse` cuts a GLB's chunks and reads the JSON with `json.loads`; everything after
 works on the parsed JSON document. In order:
 
 1. ``asset.version`` must be 2.x; every name in ``extensionsRequired`` must be
@@ -43,9 +43,9 @@ import json
 import math
 import posixpath
 import re
+import struct
 
 import numpy as np
-import pygltflib
 
 from ..scene import Limits
 from .errors import ImportRefused
@@ -77,22 +77,55 @@ WRAP = {10497: "repeat", 33071: "clamp", 33648: "mirror"}
 
 # -- parsing -----------------------------------------------------------------------------
 def parse(data: bytes, label: str) -> tuple[dict, bytes | None]:
-    """(the JSON document, the GLB's BIN chunk or None), through pygltflib."""
+    """(the JSON document, the GLB's BIN chunk or None).
+
+    The JSON is read by `json.loads` alone: pygltflib's decoding into dataclasses took ~2 ms per
+    element (a 1 MB .gltf of 10^4 nodes held an API thread 26 s, 10^5 of them minutes), and
+    everything after works on the plain document, checking each value where it is read.
+    A GLB's chunks are cut here: the JSON chunk, then at most one BIN chunk (others are skipped).
+    """
     try:
         if data[:4] == b"glTF":
-            gltf = pygltflib.GLTF2.load_from_bytes(data)
-            blob = gltf.binary_blob()
+            text, blob = _glb_chunks(data, label)
         else:
-            gltf = pygltflib.GLTF2.from_json(data.decode("utf-8"))
-            blob = None
-        doc = json.loads(gltf.to_json())
+            text, blob = data.decode("utf-8"), None
+        doc = json.loads(text)
     except RecursionError:
         raise ImportRefused(f"{label}: the glTF JSON is nested too deeply") from None
-    except Exception as e:  # pygltflib raises whatever its parsing meets (struct.error, JSONDecodeError, KeyError...)
+    except (UnicodeDecodeError, ValueError) as e:
         raise ImportRefused(f"{label}: not a valid glTF 2.0 file ({type(e).__name__}: {e})") from None
     if not isinstance(doc, dict):
         raise ImportRefused(f"{label}: the glTF JSON is not an object")
     return doc, blob
+
+
+_GLB_JSON, _GLB_BIN = 0x4E4F534A, 0x004E4942
+
+
+def _glb_chunks(data: bytes, label: str) -> tuple[str, bytes | None]:
+    """The JSON text and the BIN chunk (or None) of a GLB container (glTF 2.0 spec, section 4.4)."""
+    if len(data) < 20:
+        raise ImportRefused(f"{label}: not a valid glTF 2.0 file (a GLB shorter than its headers)")
+    version, length = struct.unpack_from("<II", data, 4)
+    if version != 2:
+        raise ImportRefused(f"{label}: GLB container version {version}; only 2 is glTF 2.0")
+    end = min(length, len(data))
+    text, blob, at = None, None, 12
+    while at + 8 <= end:
+        size, kind = struct.unpack_from("<II", data, at)
+        body = data[at + 8 : at + 8 + size]
+        if len(body) < size:
+            raise ImportRefused(f"{label}: not a valid glTF 2.0 file (a GLB chunk of {size} bytes runs past the file's end)")
+        if text is None:
+            if kind != _GLB_JSON:
+                raise ImportRefused(f"{label}: not a valid glTF 2.0 file (the GLB's first chunk is not JSON)")
+            text = body.decode("utf-8")
+        elif kind == _GLB_BIN and blob is None:
+            blob = body
+        at += 8 + size
+    if text is None:
+        raise ImportRefused(f"{label}: not a valid glTF 2.0 file (the GLB has no JSON chunk)")
+    return text, blob
 
 
 def _check_header(doc: dict) -> None:

@@ -75,8 +75,13 @@ def _rgb(values, default: float) -> list[float]:
 
 
 def _number(value, default: float, lo: float, hi: float) -> float:
-    v = float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else default
-    return min(max(v, lo), hi)
+    """A material factor clamped to [lo, hi]; absent (or null): ``default``. Anything but a number is
+    refused (a ValueError: the importer's malformed value), as glTF's schema says."""
+    if value is None:
+        return default
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        raise ValueError(f"a material factor {value!r} is not a number")
+    return min(max(float(value), lo), hi)
 
 
 def _transmission(out: Mapped, label: str, base: list[float], metallic: float, roughness: float, transmission: float, ext: dict) -> None:
