@@ -8,12 +8,14 @@ from __future__ import annotations
 import gzip
 import json
 import struct
+import subprocess
+import sys
 import time
 import zlib
 
 import httpx
 import pytest
-from farm_fixtures import start_farm, tiny_scene
+from farm_fixtures import REPO, start_farm, tiny_scene
 from gltf_builder import quad_builder
 
 TRANSFER = {"points": [[0, 1, 1, 1, 0], [1, 1, 1, 1, 0.5]]}
@@ -161,3 +163,26 @@ def test_a_glb_chunk_that_runs_past_the_file_is_refused_naming_the_chunk(http):
     r = http.post("/v1/jobs", json={"import": {"format": "gltf", "asset": r.json()["sha256"], "name": "cut.glb"}})
     assert r.status_code == 422, r.text
     assert any("runs past the file's end" in e for e in r.json()["errors"]), r.json()
+
+
+LOAD_TEXTURE = """
+import resource, sys
+from pathlib import Path
+from service.scene.texturefile import load_texture
+load_texture(Path(sys.argv[1]), "png", "auto")
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024)
+"""
+
+
+def test_a_worker_loads_an_srgb_texture_without_whole_image_temporaries(tmp_path):
+    # What a worker's load_texture peaks at (a child process each, ru_maxrss) over a 16² image's:
+    # a 2048² sRGB PNG is 48 MiB as float RGB; the clip's copy, the mask and srgb_to_linear's two
+    # branches took 4.25× that (an 8000² image took a worker to 4 GiB), in place by bands 2×.
+    peaks = []
+    for side in (16, 2048):
+        path = tmp_path / f"zeros{side}.png"
+        path.write_bytes(zero_png(side, side))
+        out = subprocess.run([sys.executable, "-c", LOAD_TEXTURE, str(path)], capture_output=True, text=True, cwd=REPO, check=True)
+        peaks.append(int(out.stdout.split()[-1]))
+    image_mib = 2048 * 2048 * 3 * 4 / 2**20
+    assert peaks[1] - peaks[0] < 2.6 * image_mib, f"load_texture peaked {peaks[1] - peaks[0]} MiB over the baseline for {image_mib:.0f} MiB"

@@ -171,13 +171,20 @@ def load_texture(
             inp.close()
 
     px, integer = read(str(data)) if isinstance(data, Path) else bytes_to_file(data, read, "." + format)
-    if not np.all(np.isfinite(px)):
-        raise TextureFileError("the image holds non-finite values")
     if px.shape[2] == 1:
         px = np.repeat(px, 3, axis=2)
     elif px.shape[2] == 2:  # grey + alpha
         px = np.repeat(px[..., :1], 3, axis=2)
-    px = np.clip(px, 0.0, 1.0) if clamp else np.maximum(px, 0.0)
-    if colorspace == "srgb" or (colorspace == "auto" and integer):
-        px = srgb_to_linear(px)
-    return np.ascontiguousarray(px, np.float32)
+    px = np.require(px, np.float32, ("C", "W"))
+    srgb = colorspace == "srgb" or (colorspace == "auto" and integer)
+    # In place, a band of rows at a time: whole-image temporaries (the clip's copy, the mask,
+    # srgb_to_linear's both branches) took a worker to 4 GiB for a max_texture_texels image.
+    flat = px.reshape(-1)
+    for start in range(0, flat.size, 3 * BAND_TEXELS):
+        band = flat[start : start + 3 * BAND_TEXELS]
+        if not np.all(np.isfinite(band)):
+            raise TextureFileError("the image holds non-finite values")
+        np.clip(band, 0.0, 1.0 if clamp else None, out=band)
+        if srgb:
+            band[:] = srgb_to_linear(band)
+    return px
