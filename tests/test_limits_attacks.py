@@ -186,3 +186,19 @@ def test_a_worker_loads_an_srgb_texture_without_whole_image_temporaries(tmp_path
         peaks.append(int(out.stdout.split()[-1]))
     image_mib = 2048 * 2048 * 3 * 4 / 2**20
     assert peaks[1] - peaks[0] < 2.6 * image_mib, f"load_texture peaked {peaks[1] - peaks[0]} MiB over the baseline for {image_mib:.0f} MiB"
+
+
+def test_a_gltf_instancing_past_max_shapes_is_refused_before_the_node_walk(http):
+    # 2×10^5 nodes drawing one quad (4 MB): the node walk's matrices and _plan's accessor checks
+    # (~0.2 ms a node) ran 35 s before the max_shapes refusal; the instance count comes first.
+    doc = quad_builder().doc([0])
+    doc["nodes"] = [{"mesh": 0} for _ in range(200_000)]
+    doc["scenes"] = [{"nodes": list(range(200_000))}]
+    r = http.post("/v1/assets", content=json.dumps(doc).encode())
+    assert r.status_code == 201, r.text
+    start = time.monotonic()
+    r = http.post("/v1/jobs", json={"import": {"format": "gltf", "asset": r.json()["sha256"], "name": "crowd.gltf"}})
+    took = time.monotonic() - start
+    assert r.status_code == 422, r.text
+    assert r.json()["errors"] == ["nodes: the scene's primitives (all instances) exceed the limit max_shapes=100000"], r.json()
+    assert took < 15, f"{took:.0f} s to refuse a 4 MB glTF"

@@ -176,19 +176,44 @@ def local_matrix(node: dict, where: str) -> np.ndarray:
     return m
 
 
-def walk_nodes(doc: dict) -> list[tuple[int, np.ndarray]]:
-    """(node index, world matrix) of every node of the drawn scene, parents before children."""
+def drawn_primitives(doc: dict, stop_after: int) -> int:
+    """Primitives the drawn scene's nodes instance, counted (up to ``stop_after + 1``) without a matrix
+    or a check: `walk_nodes` and `_plan` cost ~0.2 ms a node, so a scene of 2×10^5 instances of one
+    mesh (4 MB) took 35 s to reach the ``max_shapes`` refusal; malformed values are left to them."""
+    nodes, meshes = doc.get("nodes") or [], doc.get("meshes") or []
+    if not isinstance(nodes, list) or not isinstance(meshes, list):
+        return 0
+    stack, seen, count = [r for r in _roots(doc)[0] if type(r) is int], set(), 0
+    while stack and count <= stop_after:
+        index = stack.pop()
+        if index in seen or not 0 <= index < len(nodes) or not isinstance(nodes[index], dict):
+            continue
+        seen.add(index)
+        node = nodes[index]
+        mesh = node.get("mesh")
+        if type(mesh) is int and 0 <= mesh < len(meshes) and isinstance(meshes[mesh], dict):
+            prims = meshes[mesh].get("primitives")
+            count += len(prims) if isinstance(prims, list) else 0
+        kids = node.get("children")
+        stack += [k for k in kids if type(k) is int] if isinstance(kids, list) else []
+    return count
+
+
+def _roots(doc: dict) -> tuple[list, str]:
+    """The drawn scene's root nodes and where they are listed."""
     scenes = doc.get("scenes") or []
     if not scenes:
         roots = list(range(len(doc.get("nodes") or [])))  # no scene: every node is a root (glTF allows it)
         children = {c for n in doc.get("nodes") or [] if isinstance(n, dict) for c in (n.get("children") or [])}
-        roots = [r for r in roots if r not in children]
-        where = "nodes"
-    else:
-        s = doc.get("scene", 0)
-        scene = element(doc, "scenes", s, "scene")
-        roots = scene.get("nodes") or []
-        where = f"scenes[{s}].nodes"
+        return [r for r in roots if r not in children], "nodes"
+    s = doc.get("scene", 0)
+    scene = element(doc, "scenes", s, "scene")
+    return scene.get("nodes") or [], f"scenes[{s}].nodes"
+
+
+def walk_nodes(doc: dict) -> list[tuple[int, np.ndarray]]:
+    """(node index, world matrix) of every node of the drawn scene, parents before children."""
+    roots, where = _roots(doc)
     out: list[tuple[int, np.ndarray]] = []
     seen: set[int] = set()
     stack = [(r, np.eye(4), f"{where}[{k}]", 0) for k, r in reversed(list(enumerate(roots)))]
@@ -229,6 +254,8 @@ class _GltfImport:
         for i, name in enumerate(used if isinstance(used, list) else []):
             if name not in SUPPORTED_EXTENSIONS:
                 self.warnings.append(f"extensionsUsed[{i}]: the optional extension '{name}' is not supported; ignored")
+        if drawn_primitives(self.doc, self.limits.max_shapes) > self.limits.max_shapes:
+            raise ImportRefused(f"nodes: the scene's primitives (all instances) exceed the limit max_shapes={self.limits.max_shapes}")
         nodes = walk_nodes(self.doc)
         parents = parent_map(self.doc, nodes)
         rest = dict(nodes)
