@@ -1,6 +1,6 @@
 """glTF 2.0 (``.gltf`` with its files, or ``.glb``) → a clfarm scene.
 
-pygltflib parses the container (the GLB's chunks, the JSON); everything after
+`parse` cuts a GLB's chunks and reads the JSON with `json.loads`; everything after
 works on the parsed JSON document. In order:
 
 1. ``asset.version`` must be 2.x; every name in ``extensionsRequired`` must be
@@ -43,9 +43,9 @@ import json
 import math
 import posixpath
 import re
+import struct
 
 import numpy as np
-import pygltflib
 
 from ..scene import Limits
 from .errors import ImportRefused
@@ -77,22 +77,55 @@ WRAP = {10497: "repeat", 33071: "clamp", 33648: "mirror"}
 
 # -- parsing -----------------------------------------------------------------------------
 def parse(data: bytes, label: str) -> tuple[dict, bytes | None]:
-    """(the JSON document, the GLB's BIN chunk or None), through pygltflib."""
+    """(the JSON document, the GLB's BIN chunk or None).
+
+    The JSON is read by `json.loads` alone: pygltflib's decoding into dataclasses took ~2 ms per
+    element (a 1 MB .gltf of 10^4 nodes held an API thread 26 s, 10^5 of them minutes), and
+    everything after works on the plain document, checking each value where it is read.
+    A GLB's chunks are cut here: the JSON chunk, then at most one BIN chunk (others are skipped).
+    """
     try:
         if data[:4] == b"glTF":
-            gltf = pygltflib.GLTF2.load_from_bytes(data)
-            blob = gltf.binary_blob()
+            text, blob = _glb_chunks(data, label)
         else:
-            gltf = pygltflib.GLTF2.from_json(data.decode("utf-8"))
-            blob = None
-        doc = json.loads(gltf.to_json())
+            text, blob = data.decode("utf-8"), None
+        doc = json.loads(text)
     except RecursionError:
         raise ImportRefused(f"{label}: the glTF JSON is nested too deeply") from None
-    except Exception as e:  # pygltflib raises whatever its parsing meets (struct.error, JSONDecodeError, KeyError...)
+    except (UnicodeDecodeError, ValueError) as e:
         raise ImportRefused(f"{label}: not a valid glTF 2.0 file ({type(e).__name__}: {e})") from None
     if not isinstance(doc, dict):
         raise ImportRefused(f"{label}: the glTF JSON is not an object")
     return doc, blob
+
+
+_GLB_JSON, _GLB_BIN = 0x4E4F534A, 0x004E4942
+
+
+def _glb_chunks(data: bytes, label: str) -> tuple[str, bytes | None]:
+    """The JSON text and the BIN chunk (or None) of a GLB container (glTF 2.0 spec, section 4.4)."""
+    if len(data) < 20:
+        raise ImportRefused(f"{label}: not a valid glTF 2.0 file (a GLB shorter than its headers)")
+    version, length = struct.unpack_from("<II", data, 4)
+    if version != 2:
+        raise ImportRefused(f"{label}: GLB container version {version}; only 2 is glTF 2.0")
+    end = min(length, len(data))
+    text, blob, at = None, None, 12
+    while at + 8 <= end:
+        size, kind = struct.unpack_from("<II", data, at)
+        body = data[at + 8 : at + 8 + size]
+        if len(body) < size:
+            raise ImportRefused(f"{label}: not a valid glTF 2.0 file (a GLB chunk of {size} bytes runs past the file's end)")
+        if text is None:
+            if kind != _GLB_JSON:
+                raise ImportRefused(f"{label}: not a valid glTF 2.0 file (the GLB's first chunk is not JSON)")
+            text = body.decode("utf-8")
+        elif kind == _GLB_BIN and blob is None:
+            blob = body
+        at += 8 + size
+    if text is None:
+        raise ImportRefused(f"{label}: not a valid glTF 2.0 file (the GLB has no JSON chunk)")
+    return text, blob
 
 
 def _check_header(doc: dict) -> None:
@@ -143,19 +176,44 @@ def local_matrix(node: dict, where: str) -> np.ndarray:
     return m
 
 
-def walk_nodes(doc: dict) -> list[tuple[int, np.ndarray]]:
-    """(node index, world matrix) of every node of the drawn scene, parents before children."""
+def drawn_primitives(doc: dict, stop_after: int) -> int:
+    """Primitives the drawn scene's nodes instance, counted (up to ``stop_after + 1``) without a matrix
+    or a check: `walk_nodes` and `_plan` cost ~0.2 ms a node, so a scene of 2×10^5 instances of one
+    mesh (4 MB) took 35 s to reach the ``max_shapes`` refusal; malformed values are left to them."""
+    nodes, meshes = doc.get("nodes") or [], doc.get("meshes") or []
+    if not isinstance(nodes, list) or not isinstance(meshes, list):
+        return 0
+    stack, seen, count = [r for r in _roots(doc)[0] if type(r) is int], set(), 0
+    while stack and count <= stop_after:
+        index = stack.pop()
+        if index in seen or not 0 <= index < len(nodes) or not isinstance(nodes[index], dict):
+            continue
+        seen.add(index)
+        node = nodes[index]
+        mesh = node.get("mesh")
+        if type(mesh) is int and 0 <= mesh < len(meshes) and isinstance(meshes[mesh], dict):
+            prims = meshes[mesh].get("primitives")
+            count += len(prims) if isinstance(prims, list) else 0
+        kids = node.get("children")
+        stack += [k for k in kids if type(k) is int] if isinstance(kids, list) else []
+    return count
+
+
+def _roots(doc: dict) -> tuple[list, str]:
+    """The drawn scene's root nodes and where they are listed."""
     scenes = doc.get("scenes") or []
     if not scenes:
         roots = list(range(len(doc.get("nodes") or [])))  # no scene: every node is a root (glTF allows it)
         children = {c for n in doc.get("nodes") or [] if isinstance(n, dict) for c in (n.get("children") or [])}
-        roots = [r for r in roots if r not in children]
-        where = "nodes"
-    else:
-        s = doc.get("scene", 0)
-        scene = element(doc, "scenes", s, "scene")
-        roots = scene.get("nodes") or []
-        where = f"scenes[{s}].nodes"
+        return [r for r in roots if r not in children], "nodes"
+    s = doc.get("scene", 0)
+    scene = element(doc, "scenes", s, "scene")
+    return scene.get("nodes") or [], f"scenes[{s}].nodes"
+
+
+def walk_nodes(doc: dict) -> list[tuple[int, np.ndarray]]:
+    """(node index, world matrix) of every node of the drawn scene, parents before children."""
+    roots, where = _roots(doc)
     out: list[tuple[int, np.ndarray]] = []
     seen: set[int] = set()
     stack = [(r, np.eye(4), f"{where}[{k}]", 0) for k, r in reversed(list(enumerate(roots)))]
@@ -196,6 +254,8 @@ class _GltfImport:
         for i, name in enumerate(used if isinstance(used, list) else []):
             if name not in SUPPORTED_EXTENSIONS:
                 self.warnings.append(f"extensionsUsed[{i}]: the optional extension '{name}' is not supported; ignored")
+        if drawn_primitives(self.doc, self.limits.max_shapes) > self.limits.max_shapes:
+            raise ImportRefused(f"nodes: the scene's primitives (all instances) exceed the limit max_shapes={self.limits.max_shapes}")
         nodes = walk_nodes(self.doc)
         parents = parent_map(self.doc, nodes)
         rest = dict(nodes)
