@@ -3671,6 +3671,7 @@ components:
               - $ref: '#/components/schemas/RotateY'
               - $ref: '#/components/schemas/RotateZ'
               - $ref: '#/components/schemas/Matrix'
+            maxItems: 1024
             type: array
           - type: 'null'
           default: null
@@ -3925,6 +3926,7 @@ components:
               - $ref: '#/components/schemas/RotateY'
               - $ref: '#/components/schemas/RotateZ'
               - $ref: '#/components/schemas/Matrix'
+            maxItems: 1024
             type: array
           - type: 'null'
           default: null
@@ -4318,6 +4320,7 @@ components:
               - $ref: '#/components/schemas/RotateY'
               - $ref: '#/components/schemas/RotateZ'
               - $ref: '#/components/schemas/Matrix'
+            maxItems: 1024
             type: array
           - type: 'null'
           default: null
@@ -4988,6 +4991,7 @@ components:
               - $ref: '#/components/schemas/RotateY'
               - $ref: '#/components/schemas/RotateZ'
               - $ref: '#/components/schemas/Matrix'
+            maxItems: 1024
             type: array
           - type: 'null'
           default: null
@@ -5511,6 +5515,7 @@ components:
               - $ref: '#/components/schemas/RotateY'
               - $ref: '#/components/schemas/RotateZ'
               - $ref: '#/components/schemas/Matrix'
+            maxItems: 1024
             type: array
           - type: 'null'
           default: null
@@ -5652,6 +5657,7 @@ components:
               - $ref: '#/components/schemas/RotateY'
               - $ref: '#/components/schemas/RotateZ'
               - $ref: '#/components/schemas/Matrix'
+            maxItems: 1024
             type: array
           - type: 'null'
           default: null
@@ -6216,6 +6222,7 @@ components:
               - $ref: '#/components/schemas/RotateY'
               - $ref: '#/components/schemas/RotateZ'
               - $ref: '#/components/schemas/Matrix'
+            maxItems: 1024
             type: array
           - type: 'null'
           default: null
@@ -7233,6 +7240,7 @@ components:
               - $ref: '#/components/schemas/RotateY'
               - $ref: '#/components/schemas/RotateZ'
               - $ref: '#/components/schemas/Matrix'
+            maxItems: 1024
             type: array
           - type: 'null'
           default: null
@@ -7410,6 +7418,7 @@ components:
               - $ref: '#/components/schemas/RotateY'
               - $ref: '#/components/schemas/RotateZ'
               - $ref: '#/components/schemas/Matrix'
+            maxItems: 1024
             type: array
           - type: 'null'
           default: null
@@ -8358,6 +8367,7 @@ components:
               - $ref: '#/components/schemas/RotateY'
               - $ref: '#/components/schemas/RotateZ'
               - $ref: '#/components/schemas/Matrix'
+            maxItems: 1024
             type: array
           - type: 'null'
           default: null
@@ -8645,6 +8655,7 @@ components:
               - $ref: '#/components/schemas/RotateY'
               - $ref: '#/components/schemas/RotateZ'
               - $ref: '#/components/schemas/Matrix'
+            maxItems: 1024
             type: array
           - type: 'null'
           default: null
@@ -9192,6 +9203,7 @@ components:
               - $ref: '#/components/schemas/RotateY'
               - $ref: '#/components/schemas/RotateZ'
               - $ref: '#/components/schemas/Matrix'
+            maxItems: 1024
             type: array
           - type: 'null'
           default: null
