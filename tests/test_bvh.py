@@ -309,11 +309,9 @@ def test_kernel_args_match_geometry_params(dev):
 
 
 def test_parallel_build_is_bit_identical_to_one_thread():
-    """The threads build the top levels' bins over slices and the subtrees in parallel,
-    and the references' boxes, the collapse's DP over those subtrees and the leaves'
-    packets too: the buffers (and statistics) must not depend on the thread count. Big
-    enough that every parallel phase runs (nodes of >= 65536 refs bin over slices, both
-    trees over 131072 primitives, more than 4096 leaves); with spheres
+    """The threads build the top levels' bins over slices and the subtrees in parallel:
+    the buffers (and statistics) must not depend on the thread count. Big enough that
+    both parallel phases run (nodes of >= 65536 refs bin over slices); with spheres
     and parallelogram pairs so that both trees and both leaf kinds are built."""
     rng = np.random.default_rng(31)
     tris, sph = random_scene(rng, 300_000, 140_000)
