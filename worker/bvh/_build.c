@@ -160,12 +160,7 @@ typedef struct { int64_t node, start, end; int depth; } Task;
  * refs across the threads, each into its own node array, appended afterwards in
  * the order the serial phase met them (children keep larger indices than their
  * parents, which is all the collapse needs). The collapse then sees the same
- * tree whatever the thread count: the output buffers are bit-identical. Around it
- * the references' boxes are computed over slices (each a function of its primitive),
- * the collapse's DP runs over those subtrees' node ranges on the threads before the
- * top levels (each node's costs a function of its children's), and the collapse
- * reserves each leaf's packets in its serial walk while the lanes are written after
- * it, in slices of the leaves (run_threads). -DBUILD_PHASE_TIMES prints the phases. */
+ * tree whatever the thread count: the output buffers are bit-identical. */
 #define MAX_THREADS 64
 #define PAR_BIN_MIN 65536  /* nodes of at least this many refs bin across the threads */
 

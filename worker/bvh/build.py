@@ -2,9 +2,8 @@
 
 The work happens in the compiled helper ``worker.bvh._build`` (binned SAH in C on
 ``threads`` pthreads, by default one per core: the top levels bin over slices of
-their primitives, the subtrees below them build in parallel, and so do the
-references' boxes before, the collapse's cost programme over those subtrees and
-the leaves' packets after; the output is bit-identical whatever the thread count). It builds a binned-SAH BVH2
+their primitives, the subtrees below them build in parallel; the output is
+bit-identical whatever the thread count). It builds a binned-SAH BVH2
 over the primitive boxes, collapses it into 8-wide nodes with the optimal SAH
 dynamic programme of Ylitie et al. 2017 (a third fewer nodes than greedily
 opening the largest child) and writes the two float32 buffers declared in
