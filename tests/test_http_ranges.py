@@ -33,8 +33,16 @@ def test_a_valid_range_is_206_with_those_bytes(asset, value, first, last):
 
 
 def test_a_range_past_the_end_is_416(asset):
+    """Its body is the farm's problem details (it was an empty text/plain), for GET and HEAD alike."""
     r = httpx.get(asset, headers={"Range": "bytes=5000-"})
     assert r.status_code == 416 and r.headers["content-range"] == "bytes */1000"
+    assert r.headers["content-type"] == "application/problem+json"
+    body = r.json()
+    assert body["status"] == 416 and body["title"] == "Range Not Satisfiable" and "1000 bytes" in body["detail"]
+    assert body["instance"] == asset.removeprefix(asset.split("/v1/")[0]) and body["errors"][0].startswith("header.range: ")
+    assert r.headers["content-length"] == str(len(r.content))
+    h = httpx.head(asset, headers={"Range": "bytes=5000-"})
+    assert h.status_code == 416 and h.headers["content-type"] == "application/problem+json" and h.content == b""
 
 
 @pytest.mark.parametrize("value", ["bytes=5-2", "bytes=abc", "items=0-1", "bytes=", "bytes=0-1,x", ",".join(["bytes=0-0"] + ["1-1"] * 100)])

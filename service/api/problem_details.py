@@ -36,8 +36,8 @@ class ProblemDetails(BaseModel):
     errors: list[str] = Field(default_factory=list, description="one message per wrong field, each naming it")
 
 
-# RFC 9110's names, whatever this Python's http module says (3.11 still has "Unprocessable Entity").
-_RFC9110_TITLES = {413: "Content Too Large", 422: "Unprocessable Content"}
+# RFC 9110's names, whatever this Python's http module says (3.11 still has "Unprocessable Entity", "Requested Range Not Satisfiable").
+_RFC9110_TITLES = {413: "Content Too Large", 416: "Range Not Satisfiable", 422: "Unprocessable Content"}
 
 
 def title(status: int) -> str:
