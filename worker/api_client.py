@@ -108,6 +108,7 @@ class ApiClient:
         headers = {"Authorization": f"Bearer {token}"} if token else {}
         self.http = httpx.Client(base_url=base_url.rstrip("/"), headers=headers, timeout=timeout)
         self.asset_cache = Path(asset_cache)
+        self._cache_warned = False  # the asset cache unwritable: said once
         self.backoff_max = backoff_max
 
     def close(self) -> None:
@@ -163,8 +164,13 @@ class ApiClient:
             pass
         data = self._call("GET", f"/v1/assets/{sha256}", keep_trying).content
         if hashlib.sha256(data).hexdigest() == sha256:
-            make_private(self.asset_cache)
-            write_atomic(path, data, durable=False)  # a torn cache file fails its hash and is fetched again
+            try:
+                make_private(self.asset_cache)
+                write_atomic(path, data, durable=False)  # a torn cache file fails its hash and is fetched again
+            except OSError as e:  # a cache: the worker's disk full or read-only is no reason to fail the tile
+                if not self._cache_warned:
+                    self._cache_warned = True
+                    log.warning("the asset cache %s cannot be written (%s); assets are fetched, not kept", self.asset_cache, e)
         return data
 
     def photon_pass(self, job_id: str, pass_index: int, keep_trying: Callable[[], bool]) -> bytes:

@@ -4,11 +4,18 @@ PoCL compiles slowly the first time, so the binary cache must persist:
 ``POCL_CACHE_DIR`` is set (to the ``pocl_cache_dir`` setting) before
 pyopencl is imported. Programs are built once per process and source text
 (`Device.program`), never inside a per-tile loop.
+
+PoCL finds no device at all when its cache folder cannot be made or written
+("no devices found": it writes each build there): a worker whose cache folder is on a
+full or read-only disk, or is a file, uses a fresh temporary folder instead, with one
+warning, and renders (every program is built from source in that process).
 """
 
 from __future__ import annotations
 
+import logging
 import os
+import tempfile
 import threading
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -16,10 +23,21 @@ from typing import TYPE_CHECKING
 from service.settings import Settings, get_settings
 
 
+log = logging.getLogger("clfarm.worker.device")
+
+
 def _prepare_environment(settings: Settings) -> None:
-    cache = str(settings.pocl_cache_dir)
-    os.environ.setdefault("POCL_CACHE_DIR", cache)
-    os.makedirs(os.environ["POCL_CACHE_DIR"], exist_ok=True)
+    cache = os.environ.setdefault("POCL_CACHE_DIR", str(settings.pocl_cache_dir))
+    try:
+        os.makedirs(cache, exist_ok=True)
+        with tempfile.TemporaryFile(dir=cache) as probe:  # writable, with room for a byte
+            probe.write(b"x")
+            probe.flush()
+            os.fsync(probe.fileno())
+    except OSError as e:
+        fallback = tempfile.mkdtemp(prefix="clfarm-pocl-")
+        log.warning("PoCL's cache folder %s cannot be used (%s); programs are built in %s, not kept", cache, e, fallback)
+        os.environ["POCL_CACHE_DIR"] = fallback
 
 
 if TYPE_CHECKING:

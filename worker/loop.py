@@ -76,6 +76,7 @@ job's scene.
 
 from __future__ import annotations
 
+import errno
 import functools
 import logging
 import os
@@ -667,6 +668,13 @@ class Worker:
                 # a task that really fails fails again on the next worker, and is charged there.
                 log.warning("job %s %s: %s: %s while stopping; released, not charged", task.job, task.name, type(e).__name__, e)
                 self._give_back(cur)
+            elif _own_disk(e):
+                # The worker's disk (full, read-only, over its file size limit) is no verdict on the job: the
+                # tile goes back uncharged, for another worker, and this one pauses rather than claim it again
+                # at once (no hot loop of claims while its disk stays full).
+                log.warning("job %s %s: this worker's disk failed (%s: %s); released, not charged", task.job, task.name, type(e).__name__, e)
+                self._give_back(cur)
+                self.stopping.wait(OWN_DISK_PAUSE_SECONDS)
             else:
                 self._fail(cur, e)
             return
@@ -954,6 +962,24 @@ class Worker:
             log.info("job %s %s: failure recorded (%s)", task.job, task.name, status)
         except (redis.RedisError, GaveUp) as e2:
             log.error("could not record the failure of %s (%s); its lease will hand it on", task.name, e2)
+
+
+OWN_DISK_PAUSE_SECONDS = 5.0
+"""How long a worker whose own disk failed a task waits before it claims again."""
+_OWN_DISK_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EFBIG})
+
+
+def _own_disk(e: BaseException) -> bool:
+    """Whether ``e`` (or what it was raised from) is this machine's disk: full, over quota, read-only,
+    or a file over RLIMIT_FSIZE. A task touches no disk but the worker's own (its caches, temporary
+    files): the job's data comes over HTTP, so such an error is never the job's."""
+    seen = 0
+    while e is not None and seen < 8:
+        if isinstance(e, OSError) and e.errno in _OWN_DISK_ERRNOS:
+            return True
+        e = e.__cause__ or e.__context__  # type: ignore[assignment]
+        seen += 1
+    return False
 
 
 def _worth_it(curs: list[_InFlight]) -> Callable[[], bool]:

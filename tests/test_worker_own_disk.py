@@ -1,0 +1,86 @@
+"""A worker whose own disk cannot be written (full, read-only, a folder replaced by a file) keeps
+rendering: its asset cache and PoCL's cache folder are caches, so it goes on without them, with one
+warning, and never charges the job's attempts for its disk. Real worker processes, real PoCL."""
+
+from __future__ import annotations
+
+import errno
+import hashlib
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from farm_fixtures import farm_factory, tiny_scene  # noqa: F401
+
+from worker.loop import _own_disk
+
+REPO = Path(__file__).resolve().parents[1]
+FLOOR_OBJ = "v -3 0 -3\nv 3 0 -3\nv 3 0 3\nv -3 0 3\nf 1 3 2\nf 1 4 3\n"
+
+BUILD = """
+import numpy as np
+from service.settings import Settings
+from worker.device import _prepare_environment
+_prepare_environment(Settings(pocl_cache_dir=%r))
+import os, pyopencl as cl
+ctx = cl.create_some_context(interactive=False)
+q = cl.CommandQueue(ctx)
+p = cl.Program(ctx, "__kernel void k(__global float *a) { a[get_global_id(0)] = 0.5f * get_global_id(0) + 0.25f; }").build()
+out = np.zeros(8, np.float32)
+buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, out.nbytes)
+p.k(q, out.shape, None, buf)
+cl.enqueue_copy(q, out, buf)
+print(os.environ["POCL_CACHE_DIR"], *out.tolist())
+"""
+
+
+def test_a_pocl_cache_folder_that_is_a_file_falls_back_to_a_temporary_one(tmp_path):
+    """PoCL finds "no devices found" when its cache folder cannot be made: the worker could not start
+    at all (a crash loop under a supervisor). Now the folder is a fresh temporary one, said once."""
+    blocker = tmp_path / "cache"
+    blocker.write_text("a file where the cache folder should be")
+    env = {k: v for k, v in os.environ.items() if k != "POCL_CACHE_DIR"}
+    env["PYTHONPATH"] = str(REPO)
+    run = subprocess.run([sys.executable, "-c", BUILD % str(blocker / "pocl")], env=env, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    folder, *values = run.stdout.split()
+    assert [float(v) for v in values] == [0.5 * i + 0.25 for i in range(8)]
+    assert not folder.startswith(str(blocker)) and Path(folder).is_dir()
+    assert run.stderr.count("cannot be used") == 1 and str(blocker / "pocl") in run.stderr, run.stderr
+
+
+def test_an_asset_cache_that_cannot_be_written_renders_the_job_uncharged(farm_factory, tmp_path):
+    """The asset cache's write failed the tile (OSError, charged: a worker with a full disk failed
+    every job with assets, attempt after attempt). Now the asset is used from memory, said once."""
+    farm = farm_factory(workers=0, lease=2.0)
+    blocker = tmp_path / "disk"
+    blocker.write_text("a file where the asset cache should be")
+    farm.add_worker(CLFARM_ASSET_CACHE_DIR=str(blocker / "assets"))
+    farm.wait_workers(1)
+    sha = farm.client.upload_asset(FLOOR_OBJ.encode())
+    assert sha == hashlib.sha256(FLOOR_OBJ.encode()).hexdigest()
+    scene = tiny_scene(width=32, height=16, spp=4, seed=3)
+    scene["shapes"][1] = {"type": "mesh", "asset": sha, "format": "obj", "material": "red"}
+    jid = farm.client.submit(scene)["id"]
+    job = farm.wait_job(jid, timeout=90)
+    log = (farm.logs / "worker0.log").read_text()
+    assert job["state"] == "done", (job, farm.log_tail("worker0"))
+    assert all(t["attempts"] == 1 for t in job["tiles"]), job["tiles"]
+    assert log.count("the asset cache") == 1 and "assets are fetched, not kept" in log, log
+
+
+def test_what_counts_as_the_workers_own_disk(tmp_path):
+    """Errors of a full, read-only or size-limited disk (also as the cause of another) release the tile
+    uncharged; others (a refused connection is an OSError too) are the task's, and charged."""
+    full = OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    try:
+        try:
+            raise full
+        except OSError as e:
+            raise RuntimeError("the build failed") from e
+    except RuntimeError as wrapped:
+        assert _own_disk(wrapped)
+    assert _own_disk(OSError(errno.EROFS, "Read-only file system")) and _own_disk(OSError(errno.EFBIG, "File too large"))
+    assert not _own_disk(ConnectionRefusedError(errno.ECONNREFUSED, "Connection refused"))
+    assert not _own_disk(ValueError("a bad scene"))
