@@ -76,6 +76,7 @@ job's scene.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import functools
 import logging
@@ -223,6 +224,7 @@ class Worker:
         self.interval = min(1.0, s.lease_seconds / 4)
         self.ring = _Ring()
         logging.getLogger("clfarm").addHandler(self.ring)
+        self._vanished: set[str] = set()  # jobs the API no longer knows, said once each
         self.task_log = TaskLogCapture()  # each task's own records, stored with its failure
         logging.getLogger().addHandler(self.task_log)
         self.tiles_done = 0
@@ -540,6 +542,9 @@ class Worker:
         elif status == "cancelled" and not cur.cancelled.is_set():
             log.info("job %s is no longer active: stopping %s", cur.task.job, cur.task.name)
             cur.cancelled.set()
+        elif status == "gone" and not cur.lost.is_set():
+            self._say_vanished(cur.task.job, "Redis has no record of it")
+            cur.lost.set()  # nothing to give back: stopped, dropped
         elif status == "lost" and not cur.lost.is_set():
             log.warning("lost the lease on %s of job %s (taken over)", cur.task.name, cur.task.job)
             cur.lost.set()
@@ -668,6 +673,8 @@ class Worker:
                 # a task that really fails fails again on the next worker, and is charged there.
                 log.warning("job %s %s: %s: %s while stopping; released, not charged", task.job, task.name, type(e).__name__, e)
                 self._give_back(cur)
+            elif _job_unknown(e, task.job):
+                self._drop_vanished(cur, e)
             elif _own_disk(e):
                 # The worker's disk (full, read-only, over its file size limit) is no verdict on the job: the
                 # tile goes back uncharged, for another worker, and this one pauses rather than claim it again
@@ -919,10 +926,27 @@ class Worker:
             if e.status in (409, 410):
                 log.info("job %s %s: result dropped (%s)", task.job, task.name, e)
                 self._give_back(cur)
+            elif _job_unknown(e, task.job):
+                self._drop_vanished(cur, e)
             else:
                 self._fail(cur, e)
         except Exception as e:
             self._fail(cur, e)
+
+    def _drop_vanished(self, cur: _InFlight, e: ApiRefused) -> None:
+        """The API no longer knows the task's job (a Redis restarted without its data, the job deleted):
+        the task is dropped, not failed (a failure would go to a queue entry that is gone too). Said once a job."""
+        task = cur.task
+        self.task_log.pop(_log_key(task))
+        self.cache.drop(task.job)
+        self._say_vanished(task.job, str(e))
+        with contextlib.suppress(redis.RedisError):
+            self.queue.release(self.id, task)  # (when its queue entry is still there: a job deleted, not lost)
+
+    def _say_vanished(self, job: str, why: str) -> None:
+        if job not in self._vanished:
+            self._vanished.add(job)
+            log.warning("job %s no longer exists on the farm (%s; was Redis restarted without its data?): its tasks are dropped", job, why)
 
     def _give_back(self, cur: _InFlight) -> None:
         if cur.lost.is_set():
@@ -962,6 +986,12 @@ class Worker:
             log.info("job %s %s: failure recorded (%s)", task.job, task.name, status)
         except (redis.RedisError, GaveUp) as e2:
             log.error("could not record the failure of %s (%s); its lease will hand it on", task.name, e2)
+
+
+def _job_unknown(e: BaseException, job: str) -> bool:
+    """Whether ``e`` is the API's 404 for the job itself ("job J not found", "job J has no tile N"),
+    not one of a wrong URL (which is the farm's setup: failed and charged as before)."""
+    return isinstance(e, ApiRefused) and e.status == 404 and f"job {job} " in str(e)
 
 
 OWN_DISK_PAUSE_SECONDS = 5.0

@@ -340,7 +340,8 @@ class Queue(
 
     def renew(self, worker: str, task: Task, progress: str = "") -> str:
         """Extend the lease: 'ok', 'cancelled' (job no longer active), 'done' (this claim's
-        upload completed the task: stop renewing) or 'lost' (taken over)."""
+        upload completed the task: stop renewing), 'lost' (taken over) or 'gone' (no record of its job:
+        Redis lost its data, or the job was deleted)."""
         return self.scripts.renew(
             args=[self.prefix, worker, task.job, task.tile, task.fence, task.stream, task.entry_id, progress, task.kind, self.lease_ms]
         )

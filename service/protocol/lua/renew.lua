@@ -5,7 +5,11 @@ if not count_arg(lease_ms) then return redis.error_reply('renew: bad lease') end
 touch(lease_ms)
 local tk = tkey(jid, ARGV[9])
 local f, s, w = unpack(redis.call('HMGET', tk, 'f:' .. n, 's:' .. n, 'w:' .. n))
-if f ~= fence or w ~= worker then return 'lost' end
+if f ~= fence or w ~= worker then
+  -- No record of the job at all: Redis lost its data (restarted without AOF, FLUSHALL) or the job was deleted.
+  if not f and redis.call('EXISTS', jkey(jid)) == 0 then return 'gone' end
+  return 'lost'
+end
 -- This claim's own upload completed it (its entry is gone): nothing to renew, nothing lost.
 if s == 'done' then return 'done' end
 if not owns(sk, id, worker) then return 'lost' end
