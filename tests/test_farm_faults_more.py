@@ -15,7 +15,7 @@ from collections.abc import Iterator
 
 import httpx
 import pytest
-from farm_fixtures import TestFarm, assert_same_image, farm_factory, render_in_process, slow_spp, tiny_scene  # noqa: F401
+from farm_fixtures import TestFarm, assert_same_image, render_in_process, slow_spp, start_farm, tiny_scene
 from redis_proxy import RedisProxy
 
 from service.protocol.scripts import source
@@ -38,6 +38,20 @@ def proxied(tmp_path_factory) -> Iterator[tuple[TestFarm, RedisProxy]]:
         farm.stop()
         proxy.close()
         redis.stop()
+
+
+@pytest.fixture(scope="module")
+def plain_farm(tmp_path_factory) -> Iterator[TestFarm]:
+    """A farm (1 s lease) with no workers of its own, shared by the module's tests that start theirs."""
+    with start_farm(tmp_path_factory.mktemp("plain"), workers=0, lease=1.0) as farm:
+        yield farm
+
+
+@pytest.fixture
+def plain(plain_farm) -> Iterator[TestFarm]:
+    """`plain_farm` for one test: the workers it adds are stopped, its jobs cancelled, after it."""
+    with plain_farm.own_workers() as farm:
+        yield farm
 
 
 def script_sha(name: str) -> bytes:
@@ -111,11 +125,12 @@ def _limit_file_size(pid: int, soft: str) -> None:
 
 
 @pytest.mark.skipif(shutil.which("prlimit") is None, reason="needs util-linux's prlimit")
-def test_storage_that_cannot_be_written_is_a_clear_507_and_the_job_finishes_once_it_can(farm_factory, tmp_path):
+def test_storage_that_cannot_be_written_is_a_clear_507_and_the_job_finishes_once_it_can(plain, tmp_path):
     """A full disk under the API answered every upload with a bare 500 Internal Server Error (the worker
     retried without saying why, the client saw nothing to fix). Now it is 507 naming the system's
     error; the worker keeps its tiles and retries, and the job ends done once the disk has room."""
-    farm = farm_factory(workers=1, lease=2.0)
+    farm = plain
+    worker = farm.add_worker()
     farm.wait_workers(1)
     scene = tiny_scene(width=32, height=16, spp=8, seed=12)
     jid = farm.client.submit(scene)["id"]  # (the scene is stored before the disk fills)
@@ -124,10 +139,10 @@ def test_storage_that_cannot_be_written_is_a_clear_507_and_the_job_finishes_once
         r = httpx.post(f"{farm.url}/v1/assets", content=os.urandom(4096), headers={"content-type": "application/octet-stream"})
         assert r.status_code == 507, r.text
         assert "the farm's storage is full: File too large" in r.json()["detail"], r.json()
-        worker_log = farm.logs / "worker0.log"
+        worker_log = farm.logs / f"{farm.log_name(worker)}.log"
         deadline = time.monotonic() + 60
         while "HTTP 507: the farm's storage is full" not in worker_log.read_text():
-            assert time.monotonic() < deadline, farm.log_tail("worker0")
+            assert time.monotonic() < deadline, farm.log_tail(farm.log_name(worker))
             time.sleep(0.05)
         assert farm.client.job(jid)["state"] == "running"
     finally:
@@ -139,11 +154,11 @@ def test_storage_that_cannot_be_written_is_a_clear_507_and_the_job_finishes_once
     assert "Internal Server Error" not in worker_log.read_text()
 
 
-def test_a_worker_stopped_past_its_lease_then_continued_has_its_late_result_refused(farm_factory, tmp_path):
+def test_a_worker_stopped_past_its_lease_then_continued_has_its_late_result_refused(plain, tmp_path):
     """SIGSTOP of a worker mid-tile, past its lease: the tile is taken over; after SIGCONT the stopped
     worker's late result must not count (its fence is stale), the tile is done once, by the other
     worker, and the image is right."""
-    farm = farm_factory(workers=0, lease=1.0)
+    farm = plain
     victim = farm.add_worker(CLFARM_WORKER_ID="victim")
     farm.add_worker(CLFARM_WORKER_ID="other")
     farm.wait_workers(2)
@@ -189,12 +204,13 @@ def wait_rendering(farm: TestFarm, job_id: str, worker: str) -> dict:
 
 
 @pytest.mark.skipif(shutil.which("prlimit") is None, reason="needs util-linux's prlimit")
-def test_a_frame_that_cannot_be_written_fails_naming_why_and_retry_assembles_it(farm_factory, tmp_path):
+def test_a_frame_that_cannot_be_written_fails_naming_why_and_retry_assembles_it(plain, tmp_path):
     """The disk filling before the final frame: the job failed with "cannot write <path>: " (OpenImageIO's
     reason was read after close() had cleared it), and `retry` of that job, every tile done, left it
     queued for ever (nothing to enqueue, nothing to complete). Now the failure names the reason and the
     free space, and retry assembles the frame from the stored tiles."""
-    farm = farm_factory(workers=1, lease=1.0)
+    farm = plain
+    farm.add_worker()
     farm.wait_workers(1)
     scene = tiny_scene(width=64, height=64, tile=8, spp=2, seed=15)
     jid = farm.client.submit(scene)["id"]
