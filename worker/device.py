@@ -22,7 +22,6 @@ from typing import TYPE_CHECKING
 
 from service.settings import Settings, get_settings
 
-
 log = logging.getLogger("clfarm.worker.device")
 
 

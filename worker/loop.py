@@ -679,7 +679,9 @@ class Worker:
                 # The worker's disk (full, read-only, over its file size limit) is no verdict on the job: the
                 # tile goes back uncharged, for another worker, and this one pauses rather than claim it again
                 # at once (no hot loop of claims while its disk stays full).
-                log.warning("job %s %s: this worker's disk failed (%s: %s); released, not charged", task.job, task.name, type(e).__name__, e)
+                log.warning(
+                    "job %s %s: this worker's disk failed (%s: %s); released, not charged", task.job, task.name, type(e).__name__, e
+                )
                 self._give_back(cur)
                 self.stopping.wait(OWN_DISK_PAUSE_SECONDS)
             else:
@@ -933,7 +935,7 @@ class Worker:
         except Exception as e:
             self._fail(cur, e)
 
-    def _drop_vanished(self, cur: _InFlight, e: ApiRefused) -> None:
+    def _drop_vanished(self, cur: _InFlight, e: BaseException) -> None:
         """The API no longer knows the task's job (a Redis restarted without its data, the job deleted):
         the task is dropped, not failed (a failure would go to a queue entry that is gone too). Said once a job."""
         task = cur.task
