@@ -948,7 +948,7 @@ class Worker:
     def _say_vanished(self, job: str, why: str) -> None:
         if job not in self._vanished:
             self._vanished.add(job)
-            log.warning("job %s no longer exists on the farm (%s; was Redis restarted without its data?): its tasks are dropped", job, why)
+            log.warning("job %s no longer exists on the farm (%s: deleted, or Redis restarted without its data): its tasks are dropped", job, why)
 
     def _give_back(self, cur: _InFlight) -> None:
         if cur.lost.is_set():
