@@ -948,7 +948,8 @@ class Worker:
     def _say_vanished(self, job: str, why: str) -> None:
         if job not in self._vanished:
             self._vanished.add(job)
-            log.warning("job %s no longer exists on the farm (%s: deleted, or Redis restarted without its data): its tasks are dropped", job, why)
+            causes = "deleted, or Redis restarted without its data"
+            log.warning("job %s no longer exists on the farm (%s: %s): its tasks are dropped", job, why, causes)
 
     def _give_back(self, cur: _InFlight) -> None:
         if cur.lost.is_set():
