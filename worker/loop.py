@@ -76,6 +76,8 @@ job's scene.
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import functools
 import logging
 import os
@@ -222,6 +224,7 @@ class Worker:
         self.interval = min(1.0, s.lease_seconds / 4)
         self.ring = _Ring()
         logging.getLogger("clfarm").addHandler(self.ring)
+        self._vanished: set[str] = set()  # jobs the API no longer knows, said once each
         self.task_log = TaskLogCapture()  # each task's own records, stored with its failure
         logging.getLogger().addHandler(self.task_log)
         self.tiles_done = 0
@@ -539,6 +542,9 @@ class Worker:
         elif status == "cancelled" and not cur.cancelled.is_set():
             log.info("job %s is no longer active: stopping %s", cur.task.job, cur.task.name)
             cur.cancelled.set()
+        elif status == "gone" and not cur.lost.is_set():
+            self._say_vanished(cur.task.job, "Redis has no record of it")
+            cur.lost.set()  # nothing to give back: stopped, dropped
         elif status == "lost" and not cur.lost.is_set():
             log.warning("lost the lease on %s of job %s (taken over)", cur.task.name, cur.task.job)
             cur.lost.set()
@@ -667,6 +673,17 @@ class Worker:
                 # a task that really fails fails again on the next worker, and is charged there.
                 log.warning("job %s %s: %s: %s while stopping; released, not charged", task.job, task.name, type(e).__name__, e)
                 self._give_back(cur)
+            elif _job_unknown(e, task.job):
+                self._drop_vanished(cur, e)
+            elif _own_disk(e):
+                # The worker's disk (full, read-only, over its file size limit) is no verdict on the job: the
+                # tile goes back uncharged, for another worker, and this one pauses rather than claim it again
+                # at once (no hot loop of claims while its disk stays full).
+                log.warning(
+                    "job %s %s: this worker's disk failed (%s: %s); released, not charged", task.job, task.name, type(e).__name__, e
+                )
+                self._give_back(cur)
+                self.stopping.wait(OWN_DISK_PAUSE_SECONDS)
             else:
                 self._fail(cur, e)
             return
@@ -911,10 +928,28 @@ class Worker:
             if e.status in (409, 410):
                 log.info("job %s %s: result dropped (%s)", task.job, task.name, e)
                 self._give_back(cur)
+            elif _job_unknown(e, task.job):
+                self._drop_vanished(cur, e)
             else:
                 self._fail(cur, e)
         except Exception as e:
             self._fail(cur, e)
+
+    def _drop_vanished(self, cur: _InFlight, e: BaseException) -> None:
+        """The API no longer knows the task's job (a Redis restarted without its data, the job deleted):
+        the task is dropped, not failed (a failure would go to a queue entry that is gone too). Said once a job."""
+        task = cur.task
+        self.task_log.pop(_log_key(task))
+        self.cache.drop(task.job)
+        self._say_vanished(task.job, str(e))
+        with contextlib.suppress(redis.RedisError):
+            self.queue.release(self.id, task)  # (when its queue entry is still there: a job deleted, not lost)
+
+    def _say_vanished(self, job: str, why: str) -> None:
+        if job not in self._vanished:
+            self._vanished.add(job)
+            causes = "deleted, or Redis restarted without its data"
+            log.warning("job %s no longer exists on the farm (%s: %s): its tasks are dropped", job, why, causes)
 
     def _give_back(self, cur: _InFlight) -> None:
         if cur.lost.is_set():
@@ -954,6 +989,30 @@ class Worker:
             log.info("job %s %s: failure recorded (%s)", task.job, task.name, status)
         except (redis.RedisError, GaveUp) as e2:
             log.error("could not record the failure of %s (%s); its lease will hand it on", task.name, e2)
+
+
+def _job_unknown(e: BaseException, job: str) -> bool:
+    """Whether ``e`` is the API's 404 for the job itself ("job J not found", "job J has no tile N"),
+    not one of a wrong URL (which is the farm's setup: failed and charged as before)."""
+    return isinstance(e, ApiRefused) and e.status == 404 and f"job {job} " in str(e)
+
+
+OWN_DISK_PAUSE_SECONDS = 5.0
+"""How long a worker whose own disk failed a task waits before it claims again."""
+_OWN_DISK_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EFBIG})
+
+
+def _own_disk(e: BaseException) -> bool:
+    """Whether ``e`` (or what it was raised from) is this machine's disk: full, over quota, read-only,
+    or a file over RLIMIT_FSIZE. A task touches no disk but the worker's own (its caches, temporary
+    files): the job's data comes over HTTP, so such an error is never the job's."""
+    seen = 0
+    while e is not None and seen < 8:
+        if isinstance(e, OSError) and e.errno in _OWN_DISK_ERRNOS:
+            return True
+        e = e.__cause__ or e.__context__  # type: ignore[assignment]
+        seen += 1
+    return False
 
 
 def _worth_it(curs: list[_InFlight]) -> Callable[[], bool]:
