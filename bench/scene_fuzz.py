@@ -41,6 +41,11 @@ import numpy as np
 UV_SHAPES = ("rectangle", "disk", "obj", "ply")  # uvs that Mitsuba and clfarm share (docs/import.md)
 PRESETS = ("Au", "Ag", "Cu", "Al", "Cr", "Ni_palik", "W")
 IORS = ("bk7", "water", "diamond", "acrylic glass", "pet")
+# Mitsuba's two render seeds, far apart: Mitsuba 3.9.1's consecutive seeds are not independent renders (its sampler
+# streams for seed s + 1 overlap those of seed s: two 128 spp renders of 5040 with seeds 0+1 against 2+3 disagree by
+# 2.85x the noise their own differences show; seeds 2^21 apart give the same image), which made the seed-to-seed
+# noise too small and flagged 5040 (docs/fuzz-references.md).
+MITSUBA_SEEDS = (0, 104729)
 
 
 @dataclass
@@ -594,7 +599,7 @@ def run_one(index: int, seed: int, args) -> dict:
     d = generate(seed, args.spp)
     path = write_scene(d, folder)
     t0 = time.perf_counter()
-    theirs = [render_mitsuba(path, args.spp, s, args.variant) for s in (0, 1)]
+    theirs = [render_mitsuba(path, args.spp, s, args.variant) for s in MITSUBA_SEEDS]
     t1 = time.perf_counter()
     ours, warnings = [], []
     for s in (0, 1):
