@@ -657,7 +657,11 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1000)
     ap.add_argument("--out", default="/tmp/clfarm-fuzz")
     ap.add_argument("--spp", type=int, default=256)
-    ap.add_argument("--variant", default="scalar_rgb", help="scalar_rgb or llvm_ad_rgb")
+    ap.add_argument(
+        "--variant",
+        default="scalar_rgb",
+        help="scalar_rgb (its tent, gaussian and mitchell filters are 31-step tables: edges a little blurrier, 5004) or llvm_ad_rgb",
+    )
     ap.add_argument("--only", default=None, help="indices to run, comma separated")
     ap.add_argument("--summarize", action="store_true", help="print the table of DIR/results.json and stop")
     args = ap.parse_args()
