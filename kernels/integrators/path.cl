@@ -341,7 +341,7 @@ __kernel void path_trace(
         const li hit = packet_closest(&geo, packet_mode, o, d, LF(RAY_TMAX_F), time, alive, &t, &hu, &hv, &prim);
         li done = alive & !hit;
         if (env_on) {
-            const li miss = done;
+            const li miss = hide_emitters ? (done & !first) : done;  // hide_emitters: the camera ray sees no environment
             if (lany(miss)) {
                 // the radiance and light-sampling pdf of the direction the path left along
                 lv3 Le = v3_uni(env_Le);
@@ -378,7 +378,7 @@ __kernel void path_trace(
 
             // 1. Emission reached by the BSDF sample (or the camera ray).
             const lv3 Le = surface_emission(&sd, &s, wo);
-            const li emits = hit & v3_any_positive(Le);
+            const li emits = hit & v3_any_positive(Le) & (hide_emitters ? !first : LMASK(1));  // nor an emitting surface
             if (lany(emits)) {
                 lf w = LF(1.0f);
                 const li mis = emits & !prev_delta & (s.light >= 0) & LMASK(PATH_NEE);

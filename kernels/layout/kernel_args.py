@@ -123,6 +123,7 @@ PATH_SETTINGS_PARAMS = Params(
         Param("rr_depth", "int"),
         Param("rounds", "int"),
         Param("packet_mode", "int"),
+        Param("hide_emitters", "int"),  # 1: camera rays see no emitter (the scene's integrator.hide_emitters)
     ),
 )
 

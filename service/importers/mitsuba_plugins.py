@@ -473,11 +473,11 @@ def integrator(obj: Obj | None, ctx: Context, max_depth_limit: int) -> dict:
     depth = int(obj.number("max_depth", -1))
     out = {"type": "path", "max_depth": max_depth_limit if depth < 0 else max(depth, 1), "rr_depth": max(int(obj.number("rr_depth", 5)), 1)}
     if obj.get("hide_emitters", False, ("boolean",)):
-        ctx.warn(obj, "hide_emitters dropped (emitters are visible)")
+        out["hide_emitters"] = True
     if t == "path":
         return out
     if t == "direct":
         ctx.warn(obj, "rendered with the path tracer at max_depth 2 (direct light)")
-        return {"type": "path", "max_depth": 2, "rr_depth": 5}
+        return {**out, "max_depth": 2, "rr_depth": 5}
     ctx.warn(obj, f"the '{t}' integrator is rendered with the path tracer (or choose one with --integrator)")
     return out

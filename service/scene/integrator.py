@@ -65,6 +65,11 @@ class PathIntegrator(IntegratorBase):
     min_spp: int = Field(
         default=16, ge=2, description="adaptive sampling: samples every pixel takes before its block may stop (at most spp)"
     )
+    hide_emitters: bool = Field(
+        default=False,
+        description="camera rays see no emitter: emitting surfaces and the environment seen directly add nothing (the "
+        "background is transparent), while they still light the scene (Mitsuba's path integrator hide_emitters)",
+    )
 
     @model_validator(mode="after")
     def _adaptive_range(self) -> PathIntegrator:

@@ -116,6 +116,7 @@ class PathTracer:
                 "rr_depth": np.int32(integ.rr_depth),
                 "rounds": np.int32(ROUNDS),
                 "packet_mode": np.int32(self.packet_mode),
+                "hide_emitters": np.int32(integ.hide_emitters),
             }
         )
         self.launcher = KernelLauncher(self.kernel, self.fixed_args, N_TILE_ARGS, self.settings_args)
