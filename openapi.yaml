@@ -6599,6 +6599,12 @@ components:
           minimum: 2
           title: Min Spp
           type: integer
+        hide_emitters:
+          default: false
+          description: 'camera rays see no emitter: emitting surfaces and the environment seen directly add nothing (the background
+            is transparent), while they still light the scene (Mitsuba''s path integrator hide_emitters)'
+          title: Hide Emitters
+          type: boolean
       title: PathIntegrator
       type: object
     Phong:

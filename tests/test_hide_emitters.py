@@ -67,3 +67,12 @@ def test_the_importer_maps_mitsubas_hide_emitters(tmp_path):
     assert not any("hide_emitters" in w for w in result.warnings)
     shown = import_text(xml.replace('value="true"', 'value="false"'), tmp_path)
     assert not shown.scene["integrator"].get("hide_emitters", False)
+
+
+def test_another_integrator_drops_hide_emitters_with_a_warning(tmp_path):
+    xml = """<scene version="3.0.0"><integrator type="path"><boolean name="hide_emitters" value="true"/></integrator>
+    <emitter type="constant"/></scene>"""
+    result = import_bytes("mitsuba", xml.encode(), "s.xml", FolderSource(tmp_path), Limits(), Options(spp=4, integrator="photon"))
+    assert result.scene["integrator"]["type"] == "photon" and "hide_emitters" not in result.scene["integrator"]
+    assert any("hide_emitters dropped" in w for w in result.warnings)
+    validate_scene(result.scene)

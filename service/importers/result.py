@@ -165,5 +165,7 @@ def apply_options(scene: dict, options: Options, warnings: list[str]) -> dict:
             warnings.append(f"--resolution: the file's crop of its {old[0]}x{old[1]} film was dropped")
     if options.integrator is not None and options.integrator != integ.get("type", "path"):
         keep = {k: integ[k] for k in ("spp", "seed", "max_depth", "rr_depth") if k in integ}
+        if integ.get("hide_emitters"):
+            warnings.append(f"--integrator {options.integrator}: hide_emitters dropped (the path integrator's alone: emitters visible)")
         scene["integrator"] = {"type": options.integrator, **keep}
     return scene
