@@ -28,8 +28,16 @@ def emitter_over_a_floor(hide: bool) -> dict:
         "emission": LE.tolist(),
         "transform": [{"translate": [0, 1.0, 0]}],
     }
-    d = scene([floor, lamp], lights=[{"type": "environment", "radiance": SKY.tolist()}], cam=camera((0, 2.5, 5), (0, 0.5, 0), fov=45),
-              width=32, height=32, spp=8, max_depth=3, tile_size=32)
+    d = scene(
+        [floor, lamp],
+        lights=[{"type": "environment", "radiance": SKY.tolist()}],
+        cam=camera((0, 2.5, 5), (0, 0.5, 0), fov=45),
+        width=32,
+        height=32,
+        spp=8,
+        max_depth=3,
+        tile_size=32,
+    )
     d["integrator"]["hide_emitters"] = hide
     return d
 
