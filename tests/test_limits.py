@@ -143,11 +143,12 @@ def test_triangles_inline_and_in_uploaded_meshes(http):
         "shapes: 12 triangles exceed the limit max_triangles=10",
     )
     eleven = upload(http, obj(11))
+    # One mesh past the limit on its own is refused from the OBJ scanner's count, before its arrays are made.
     refused(
         http,
         scene(shapes=[{"type": "mesh", "asset": eleven, "format": "obj"}]),
         422,
-        "shapes: 11 triangles exceed the limit max_triangles=10",
+        "shapes[1].asset: the faces make 11 triangles, more than the limit max_triangles=10",
     )
     accepted(http, scene(shapes=[{"type": "mesh", "asset": eight, "format": "obj"}, fan]))
 
