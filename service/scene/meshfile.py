@@ -570,16 +570,21 @@ def _ply_binary_uniform(data: bytes, elements: list, at: int, order: str) -> Mes
             face = _triangulate(block["__i"].astype(np.int64))
             at += count * rec.itemsize
         else:
-            fields = [(p[1], _ply_type(p[0], order)) for p in props]
-            if len(fields) != len(props) or len({f[0] for f in fields}) != len(fields):
-                raise MeshFileError(f"cannot parse PLY mesh: bad properties of element {name!r}")
-            rec = np.dtype(fields) if fields else np.dtype([])
-            if at + count * rec.itemsize > len(data):
-                raise MeshFileError(f"cannot parse PLY mesh: the header declares {count} {name} records, the file ends first")
+            records, at = _ply_fixed_records(data, name, count, props, at, order)
             if name == "vertex":
-                vertex = np.frombuffer(data, rec, count, at)
-            at += count * rec.itemsize
+                vertex = records
     return _ply_mesh(vertex, face)
+
+
+def _ply_fixed_records(data: bytes, name: str, count: int, props: list, at: int, order: str) -> tuple[np.ndarray, int]:
+    """The records of an element without list properties (a view of ``data``), and the offset after them."""
+    fields = [(p[1], _ply_type(p[0], order)) for p in props if len(p) == 2]
+    if len(fields) != len(props) or len({f[0] for f in fields}) != len(fields):
+        raise MeshFileError(f"cannot parse PLY mesh: bad properties of element {name!r}")
+    rec = np.dtype(fields) if fields else np.dtype([])
+    if at + count * rec.itemsize > len(data):
+        raise MeshFileError(f"cannot parse PLY mesh: the header declares {count} {name} records, the file ends first")
+    return np.frombuffer(data, rec, count, at), at + count * rec.itemsize
 
 
 def _ply_binary_walk(data: bytes, elements: list, at: int, order: str) -> MeshData:
@@ -591,15 +596,9 @@ def _ply_binary_walk(data: bytes, elements: list, at: int, order: str) -> MeshDa
     vertex = face = None
     for name, count, props in elements:
         if not any(p[0] == "list" for p in props):
-            fields = [(p[1], _ply_type(p[0], order)) for p in props if len(p) == 2]
-            if len(fields) != len(props) or len({f[0] for f in fields}) != len(fields):
-                raise MeshFileError(f"cannot parse PLY mesh: bad properties of element {name!r}")
-            rec = np.dtype(fields) if fields else np.dtype([])
-            if at + count * rec.itemsize > len(data):
-                raise MeshFileError(f"cannot parse PLY mesh: the header declares {count} {name} records, the file ends first")
+            records, at = _ply_fixed_records(data, name, count, props, at, order)
             if name == "vertex":
-                vertex = np.frombuffer(data, rec, count, at)
-            at += count * rec.itemsize
+                vertex = records
             continue
         if name == "vertex":
             raise MeshFileError("cannot parse PLY mesh: the vertex element has a list property")
