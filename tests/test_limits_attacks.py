@@ -140,16 +140,22 @@ def test_an_obj_beyond_max_triangles_is_refused_from_its_count(api_farm, http):
     assert grew < 64, f"the API's peak RSS grew {grew:.0f} MiB refusing an 18 MB OBJ"
 
 
+def import_gltf(http, body: bytes, name: str) -> httpx.Response:
+    """The answer to an import of the glTF ``body`` (uploaded as an asset first), a 422 here."""
+    r = http.post("/v1/assets", content=body)
+    assert r.status_code == 201, r.text
+    r = http.post("/v1/jobs", json={"import": {"format": "gltf", "asset": r.json()["sha256"], "name": name}})
+    assert r.status_code == 422, r.text
+    return r
+
+
 def test_a_gltf_of_many_nodes_is_read_without_pygltflib_decoding_each(http):
     # A chain of 3×10^4 nodes (0.6 MB): pygltflib's dataclass decoding (~2 ms a node) held an API
     # thread ~60 s before the node walk refused it at depth 128; json.loads reads it at once.
     doc = quad_builder().doc([0])
     doc["nodes"] = [{"children": [i + 1]} for i in range(30_000)] + [{"mesh": 0}]
     body = json.dumps(doc).encode()
-    r = http.post("/v1/assets", content=body)
-    assert r.status_code == 201, r.text
-    r = http.post("/v1/jobs", json={"import": {"format": "gltf", "asset": r.json()["sha256"], "name": "chain.gltf"}})
-    assert r.status_code == 422, r.text
+    r = import_gltf(http, body, "chain.gltf")
     assert r.json()["errors"] == ["nodes[129]: the node tree is deeper than 128 levels"], r.json()
     # (what made it slow, checked without a clock: the importer's parse never loads pygltflib)
     code = "import sys; from service.importers import gltf; gltf.parse(sys.stdin.buffer.read(), 'c'); print('pygltflib' in sys.modules)"
@@ -195,8 +201,5 @@ def test_a_gltf_instancing_past_max_shapes_is_refused_before_the_node_walk(http)
     doc = quad_builder().doc([0])
     doc["nodes"] = [{"mesh": 0} for _ in range(200_000)]
     doc["scenes"] = [{"nodes": list(range(200_000))}]
-    r = http.post("/v1/assets", content=json.dumps(doc).encode())
-    assert r.status_code == 201, r.text
-    r = http.post("/v1/jobs", json={"import": {"format": "gltf", "asset": r.json()["sha256"], "name": "crowd.gltf"}})
-    assert r.status_code == 422, r.text
+    r = import_gltf(http, json.dumps(doc).encode(), "crowd.gltf")
     assert r.json()["errors"] == ["nodes: the scene's primitives (all instances) exceed the limit max_shapes=100000"], r.json()
