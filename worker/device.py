@@ -119,6 +119,10 @@ class KernelLauncher:
             kernel.set_arg(len(head) + n_varying + i, a)
         self.first_out = len(head) + n_varying + len(tail)
         self._outs: list | None = None
+        # (`_set_arg_buf`: the bytes of the int as they are, what pyopencl's own invokers call for
+        # scalars of known type; `set_arg` first tries each scalar as a buffer, a sampler and so
+        # on, one C++ exception each: ~11 us an argument against ~0.6. A pyopencl without it: the public call.)
+        self._set_int = getattr(kernel, "_set_arg_buf", None) or kernel.set_arg
 
     def launch(self, device: Device, n_items: int, varying, outs: list, global_size: int = 0, local_size: int = 0) -> None:
         """Set the per-launch arguments and enqueue; global/local size 0: n_items rounded up
@@ -126,12 +130,8 @@ class KernelLauncher:
         import numpy as np
         import pyopencl as cl
 
-        # (`_set_arg_buf`: the bytes of the int as they are, what pyopencl's own invokers call for
-        # scalars of known type; `set_arg` first tries each scalar as a buffer, a sampler and so
-        # on, one C++ exception each: ~11 us an argument against ~0.6)
-        set_int = getattr(self.kernel, "_set_arg_buf", None) or self.kernel.set_arg  # (a pyopencl without it: the public call)
         for i, v in enumerate(varying):
-            set_int(self.first_varying + i, np.int32(v))
+            self._set_int(self.first_varying + i, np.int32(v))
         if self._outs is None or any(a is not b for a, b in zip(self._outs, outs, strict=False)):
             for i, a in enumerate(outs):
                 self.kernel.set_arg(self.first_out + i, a)
