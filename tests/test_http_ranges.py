@@ -45,7 +45,10 @@ def test_a_range_past_the_end_is_416(asset):
     assert h.status_code == 416 and h.headers["content-type"] == "application/problem+json" and h.content == b""
 
 
-@pytest.mark.parametrize("value", ["bytes=5-2", "bytes=abc", "items=0-1", "bytes=", "bytes=0-1,x", ",".join(["bytes=0-0"] + ["1-1"] * 100)])
+@pytest.mark.parametrize(
+    "value",
+    ["bytes=5-2", "bytes=abc", "items=0-1", "bytes=", "bytes=0-1,x", ",".join(["bytes=0-0"] + ["1-1"] * 100), "bytes=1-" + "9" * 5000],
+)
 def test_a_range_the_server_cannot_honour_is_ignored(asset, value):
     """These were 400 text/plain ('Range header: start must be less than end', 'Only support bytes range')."""
     for method in ("GET", "HEAD"):

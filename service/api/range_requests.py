@@ -22,7 +22,8 @@ from .problem_details import PROBLEM_JSON, problem
 
 MAX_RANGES = 100
 """Ranges one request may ask for (Starlette's ``FileResponse.max_ranges``: more was a 400)."""
-_RANGE = re.compile(r"\s*(\d+-\d*|-\d+)\s*")  # first-last, first- or -suffix (RFC 9110 int-range, suffix-range)
+_RANGE = re.compile(r"\s*(\d{1,20}-\d{0,20}|-\d{1,20})\s*")  # first-last, first- or -suffix (RFC 9110 int-range, suffix-range)
+# (at most 20 digits a number: past any file's size, and int() of a 4301-digit one raises, a 500)
 
 
 def valid_byte_ranges(value: str) -> bool:
