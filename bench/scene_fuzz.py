@@ -59,6 +59,8 @@ class Draft:
     wider: bool = False  # and the third's (seeds from 3000): camera roll, shared materials by id, tent filters, emitters by to_world
     widest: bool = False  # and the fourth's (seeds from 4000): textured cubes and spheres, OBJ variants, two-BSDF twosided, 2-4 emitters
     fifth: bool = False  # and the fifth's (seeds from 5000): two-BSDF twosided on open shapes, anisotropy, normal maps, ...
+    sixth: bool = False  # and the sixth's (seeds from 6000): masks, lights inside glass, edge-on emitters, samplers, filters, ...
+    eye: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the camera's origin (the sixth round's edge-on emitters face across it)
     notes: list[str] = field(default_factory=list)
 
     def u(self, lo: float, hi: float) -> float:
@@ -280,11 +282,11 @@ def bsdf(d: Draft, shape: str) -> str:
     elif kind == "roughconductor":
         body = f'<bsdf type="roughconductor">{metal(d)}{rough(d, shape, anisotropic=True)}{tint(d, "specular_reflectance")}</bsdf>'
     elif kind == "dielectric":
-        body = f'<bsdf type="dielectric">{ior(d)}</bsdf>'
+        body = f'<bsdf type="dielectric">{ior(d)}{glass_tints(d, same=True)}</bsdf>'
     elif kind == "roughdielectric":
-        body = f'<bsdf type="roughdielectric">{ior(d)}{rough(d, shape)}</bsdf>'
+        body = f'<bsdf type="roughdielectric">{ior(d)}{rough(d, shape)}{glass_tints(d)}</bsdf>'
     elif kind == "thindielectric":
-        body = f'<bsdf type="thindielectric">{ior(d)}</bsdf>'
+        body = f'<bsdf type="thindielectric">{ior(d)}{glass_tints(d)}</bsdf>'
     else:
         nl = str(d.chance(0.3)).lower()
         extra = rough(d, shape, textured=False) if kind == "roughplastic" else ""
@@ -304,7 +306,9 @@ def bsdf(d: Draft, shape: str) -> str:
     elif kind in ("diffuse", "conductor", "roughconductor", "plastic", "roughplastic") and d.chance(0.3):
         body = f'<bsdf type="twosided">{body}</bsdf>'
     d.notes.append(f"{shape}:{kind}{'(2s)' if 'twosided' in body else ''}")
-    if d.fifth and shape in ("rectangle", "ply") and d.chance(0.3):  # a normal map on flat faces (exact there)
+    if d.sixth and kind in reflective and shape in ("rectangle", "disk", "obj", "ply", "cube") and d.chance(0.3):
+        body = mask(d, body)
+    if d.fifth and not d.sixth and shape in ("rectangle", "ply") and d.chance(0.3):  # a normal map on flat faces (exact there)
         d.files["nrm.png"] = normal_map_image(d.rng)
         body = (
             '<bsdf type="normalmap"><texture type="bitmap" name="normalmap"><string name="filename" value="nrm.png"/>'
@@ -313,6 +317,93 @@ def bsdf(d: Draft, shape: str) -> str:
         )
         d.notes.append("normalmap")
     return body
+
+
+def glass_tints(d: Draft, same: bool = False) -> str:
+    """The sixth round's coloured glass: RGB specular_reflectance and specular_transmittance (spectral-like: one
+    channel far from the others). ``same``: one colour for both (the smooth dielectric's exact case: the importer
+    takes one tint)."""
+    if not (d.sixth and d.chance(0.4)):
+        return ""
+    trans = [d.u(0.3, 1.0), d.u(0.3, 1.0), d.u(0.3, 1.0)]
+    trans[int(d.rng.integers(3))] = d.u(0.05, 0.3)
+    refl = trans if same else [d.u(0.4, 1.0) for _ in range(3)]
+    d.notes.append("glass-tint" + ("" if same else "s"))
+    return f'<rgb name="specular_reflectance" value="{_rgb(refl)}"/><rgb name="specular_transmittance" value="{_rgb(trans)}"/>'
+
+
+def mask_image(rng: np.random.Generator) -> np.ndarray:
+    """A 16×16 cut-out (0 or 1): a disc with a bar through it, off centre (a flipped or shifted lookup shows)."""
+    y, x = np.mgrid[0:16, 0:16] + 0.5
+    cx, cy = rng.uniform(5, 11, 2)
+    keep = ((x - cx) ** 2 + (y - cy) ** 2 < 30) & ~(np.abs(y - cy - 1.5) < 1.5)
+    return np.repeat(keep.astype(np.float32)[..., None], 3, axis=-1)
+
+
+def mask(d: Draft, body: str) -> str:
+    """The sixth round's ``mask``: opacity 0 or 1 (exact: Mitsuba blends stochastically, the same there), a 2-colour
+    checkerboard with whole-number scales or a nearest-filtered raw bitmap."""
+    if d.chance(0.5):
+        s, sv = int(d.rng.integers(1, 5)), int(d.rng.integers(1, 5))
+        lo, hi = ("0", "1") if d.chance(0.5) else ("1", "0")
+        opacity = (
+            f'<texture type="checkerboard" name="opacity"><rgb name="color0" value="{lo}"/><rgb name="color1" value="{hi}"/>'
+            f'<transform name="to_uv"><scale x="{s}" y="{sv}"/></transform></texture>'
+        )
+        d.notes.append("mask:checks")
+    else:
+        d.files["mask.png"] = mask_image(d.rng)
+        opacity = (
+            '<texture type="bitmap" name="opacity"><string name="filename" value="mask.png"/><boolean name="raw" value="true"/>'
+            '<string name="filter_type" value="nearest"/></texture>'
+        )
+        d.notes.append("mask:bitmap")
+    return f'<bsdf type="mask">{opacity}{body}</bsdf>'
+
+
+def glass_with_light(d: Draft, centre: tuple[float, float, float], size: float) -> str:
+    """The sixth round's light inside glass: a glass sphere (or cube) around an emitting sphere, or a point light."""
+    c = f'x="{centre[0]:.4g}" y="{centre[1]:.4g}" z="{centre[2]:.4g}"'
+    outer = (
+        f'<shape type="sphere"><point name="center" {c}/><float name="radius" value="{size:.4g}"/>'
+        if d.chance(0.6)
+        else f'<shape type="cube"><transform name="to_world"><scale value="{size * 0.8:.4g}"/><translate {c}/></transform>'
+    )
+    kind = d.pick(("dielectric", "roughdielectric"))
+    glass = f'<bsdf type="{kind}">{ior(d)}{rough(d, "sphere", textured=False) if kind == "roughdielectric" else ""}</bsdf>'
+    if d.chance(0.25):
+        d.notes.append(f"point-in-{kind}")
+        inner = f'<emitter type="point"><point name="position" {c}/><rgb name="intensity" value="{_colour(d, 2, 8)}"/></emitter>'
+    else:
+        d.notes.append(f"light-in-{kind}")
+        inner = (
+            f'<shape type="sphere"><point name="center" {c}/><float name="radius" value="{size * 0.4:.4g}"/>'
+            f'<bsdf type="diffuse"><rgb name="reflectance" value="0"/></bsdf>'
+            f'<emitter type="area"><rgb name="radiance" value="{_colour(d, 1, 6)}"/></emitter></shape>'
+        )
+    return f"{outer}{glass}</shape>{inner}"
+
+
+def edge_on_emitter(d: Draft, centre: tuple[float, float, float], size: float) -> str:
+    """The sixth round's rectangle emitter seen (nearly) edge-on: its plane holds the line to the camera, turned by
+    a few degrees about it: a one-sided diffuse emitter whose front or back the camera grazes."""
+    view = np.array(d.eye) - np.array(centre)
+    view /= np.linalg.norm(view)
+    side = np.cross(view, [0.0, 1.0, 0.0])
+    side /= np.linalg.norm(side)
+    tilt = math.radians(d.u(-4, 4))
+    n = side * math.cos(tilt) + view * math.sin(tilt)  # the normal: across the view, a few degrees off
+    up = np.cross(n, view)
+    up /= np.linalg.norm(up)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = np.cross(up, n) * size, up * size * 0.7, n, centre
+    d.notes.append(f"edge-on-emitter({math.degrees(tilt):.1f})")
+    rows = " ".join(f"{v:.6g}" for v in m.ravel())
+    return (
+        f'<shape type="rectangle"><transform name="to_world"><matrix value="{rows}"/></transform>'
+        f'<bsdf type="diffuse"><rgb name="reflectance" value="{_colour(d)}"/></bsdf>'
+        f'<emitter type="area"><rgb name="radiance" value="{_colour(d, 1, 5)}"/></emitter></shape>'
+    )
 
 
 def face_bsdf(d: Draft, shape: str, kind: str) -> str:
@@ -425,13 +516,22 @@ def sensor(d: Draft, spp: int, width: int, height: int) -> str:
     if near > 1:
         d.notes.append(f"near{near:.2g}")
     up = "0, 1, 0" if not (d.wider and d.chance(0.5)) else _rgb((d.u(-0.5, 0.5), 1.0, d.u(-0.5, 0.5)))
-    if d.wider and d.chance(0.3):
+    d.eye = origin
+    if d.sixth and d.chance(0.5):  # every filter the importer maps (lanczos: approximated by Mitchell, warned)
+        filt = d.pick(('<rfilter type="mitchell"/>', '<rfilter type="catmullrom"/>', '<rfilter type="tent"/>', '<rfilter type="lanczos"/>'))
+        if "mitchell" in filt and d.chance(0.5):
+            filt = f'<rfilter type="mitchell"><float name="B" value="{d.u(0, 1):.3g}"/><float name="C" value="{d.u(0, 1):.3g}"/></rfilter>'
+    elif d.wider and d.chance(0.3):
         filt = '<rfilter type="tent"/>'
     elif d.chance(0.5):
         filt = '<rfilter type="box"/>'
     else:
         filt = None
     filt = filt if filt is not None else f'<rfilter type="gaussian"><float name="stddev" value="{d.u(0.3, 0.6):.3g}"/></rfilter>'
+    sampler = "independent"
+    if d.sixth and d.chance(0.6):  # Mitsuba's other samplers (clfarm renders Sobol'): only the noise may change
+        sampler = d.pick(("stratified", "multijitter", "orthogonal", "ldsampler"))
+        d.notes.append(f"sampler:{sampler}")
     d.notes.append(f"{kind}/{axis}/{filt.split(chr(34))[1]}" + ("/roll" if up != "0, 1, 0" else ""))
     if d.fifth and d.chance(0.2):  # an orthographic camera: its to_world's scale is the film's half width
         half = d.u(1.5, 3.0)
@@ -440,27 +540,35 @@ def sensor(d: Draft, spp: int, width: int, height: int) -> str:
             f'<sensor type="orthographic"><float name="near_clip" value="{min(near, 1.0):.3g}"/>'
             f'<transform name="to_world"><scale x="{half:.3g}" y="{half:.3g}"/>'
             f'<lookat origin="{_rgb(origin)}" target="{_rgb(target)}" up="{up}"/></transform>'
-            f'<sampler type="independent"><integer name="sample_count" value="{spp}"/><integer name="seed" value="$seed"/></sampler>'
+            f'<sampler type="{sampler}"><integer name="sample_count" value="{spp}"/><integer name="seed" value="$seed"/></sampler>'
             f'<film type="hdrfilm"><integer name="width" value="{width}"/><integer name="height" value="{height}"/>{filt}</film></sensor>'
         )
     return (
         f'<sensor type="{kind}"><float name="fov" value="{d.u(35, 60):.3g}"/><string name="fov_axis" value="{axis}"/>'
         f'<float name="near_clip" value="{near:.3g}"/>{lens}'
         f'<transform name="to_world"><lookat origin="{_rgb(origin)}" target="{_rgb(target)}" up="{up}"/></transform>'
-        f'<sampler type="independent"><integer name="sample_count" value="{spp}"/><integer name="seed" value="$seed"/></sampler>'
+        f'<sampler type="{sampler}"><integer name="sample_count" value="{spp}"/><integer name="seed" value="$seed"/></sampler>'
         f'<film type="hdrfilm"><integer name="width" value="{width}"/><integer name="height" value="{height}"/>{filt}</film></sensor>'
     )
 
 
 def generate(seed: int, spp: int) -> Draft:
     """Scene ``seed``: the XML (``draft.parts`` joined by `xml_text`) and the files it names."""
-    d = Draft(np.random.default_rng(seed), wide=seed >= 2000, wider=seed >= 3000, widest=seed >= 4000, fifth=seed >= 5000)
-    width, height = d.pick(((64, 64), (96, 64)) if not d.fifth else ((64, 64), (96, 64), (64, 96), (80, 48)))
-    depth = d.pick((2, 3, 4, 6, 8, 8, 12) if not d.wide else (1, 2, 3, 5, 8, 12, -1) if not d.fifth else (1, 2, 2, 5, 8, -1, -1))
-    rr = d.pick((1, 3, 5, 5, 100))
-    d.notes.append(f"depth{depth}/rr{rr}")
+    d = Draft(
+        np.random.default_rng(seed), wide=seed >= 2000, wider=seed >= 3000, widest=seed >= 4000, fifth=seed >= 5000, sixth=seed >= 6000
+    )
+    films = ((64, 64), (96, 64)) if not d.fifth else ((64, 64), (96, 64), (64, 96), (80, 48))
+    if d.sixth:  # tiny and 1:3 films too
+        films += ((17, 9), (24, 72), (72, 24))
+    width, height = d.pick(films)
+    depths = (2, 3, 4, 6, 8, 8, 12) if not d.wide else (1, 2, 3, 5, 8, 12, -1) if not d.fifth else (1, 2, 2, 5, 8, -1, -1)
+    depth = d.pick(depths if not d.sixth else (1, 2, 3, 3, 5, 8, -1))
+    rr = d.pick((1, 3, 5, 5, 100) if not d.sixth else (1, 1, 2, 3, 5, 100))
+    hide = d.sixth and d.chance(0.15)
+    d.notes.append(f"depth{depth}/rr{rr}" + ("/hide_emitters" if hide else ""))
+    hidden = '<boolean name="hide_emitters" value="true"/>' if hide else ""
     d.parts.append(
-        f'<integrator type="path"><integer name="max_depth" value="{depth}"/><integer name="rr_depth" value="{rr}"/></integrator>'
+        f'<integrator type="path"><integer name="max_depth" value="{depth}"/><integer name="rr_depth" value="{rr}"/>{hidden}</integrator>'
     )
     d.parts.append(sensor(d, spp, width, height))
     floor = f'<rgb name="reflectance" value="{_colour(d, 0.3, 0.8)}"/>' if d.chance(0.6) else texture(d, "reflectance")
@@ -481,6 +589,11 @@ def generate(seed: int, spp: int) -> Draft:
     for _ in range(int(d.rng.integers(2, 5))):
         size = d.u(0.3, 0.6)
         d.parts.append(shape(d, (d.u(-1.3, 1.3), size * d.u(0.8, 1.6), d.u(-1.3, 1.3)), size))
+    if d.sixth and d.chance(0.4):  # a light inside glass
+        size = d.u(0.35, 0.6)
+        d.parts.append(glass_with_light(d, (d.u(-1.3, 1.3), size * d.u(1.0, 1.6), d.u(-1.3, 1.3)), size))
+    if d.sixth and d.chance(0.3):  # a rectangle emitter seen edge-on
+        d.parts.append(edge_on_emitter(d, (d.u(-1, 1), d.u(0.5, 1.2), d.u(-1, 1)), d.u(0.4, 0.8)))
     emitters = ("area", "area", "point", "spot", "directional", "constant", "envmap")
     first = d.pick(emitters)
     d.parts.append(emitter(d, first))
@@ -490,6 +603,9 @@ def generate(seed: int, spp: int) -> Draft:
         picked = [e for e in rest if e not in ("constant", "envmap")][: int(d.rng.integers(1, 4))]
         if d.fifth and d.chance(0.4):  # directional, point and spot at once
             picked = [e for e in ("directional", "point", "spot") if e != first]
+        if d.sixth and first not in ("constant", "envmap") and d.chance(0.35):  # a sky: constant + a sun-like directional
+            picked = ["constant"] + (["directional"] if first != "directional" else [])
+            d.notes.append("sky+sun")
         for kind in picked:
             d.parts.append(emitter(d, kind))
     elif d.chance(0.5):

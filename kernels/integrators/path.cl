@@ -388,7 +388,11 @@ __kernel void path_trace(
                 }
                 L = v3_sel(emits, v3_add(L, v3_scale(v3_mul(beta, Le), w)), L);
             }
-            live &= depth + 1 < max_depth;
+            // hide_emitters: an emitting shape is invisible to camera rays, which go on through it as if it were not
+            // there (Mitsuba 3.9.1's: its camera rays skip emitter shapes; bench/scene_fuzz.py round 6). The crossing
+            // is no path vertex: the lane stays a camera ray (depth unchanged below) and its next hit is first again.
+            const li pass = first & hit & LMASK(hide_emitters) & (s.light >= 0);
+            live &= !pass & (depth + 1 < max_depth);
 
             // Orient the shading frame toward wo; one-sided materials are black from behind.
             Material m = scene_material(&sd, live ? s.material : LI(0));
@@ -470,7 +474,10 @@ __kernel void path_trace(
             live &= v3_any_positive(beta);
             o = v3_sel(live, offset_origin(s.p, ng, wi), o);
             d = v3_sel(live, wi, d);
-            done |= hit & !live;
+            o = v3_sel(pass, offset_origin(s.p, s.ng, d), o);
+            coverage = pass ? LF(0.0f) : coverage;   // what lies behind decides the pixel's coverage
+            depth = pass ? depth - 1 : depth;        // (+1 below): the camera ray's depth is unchanged
+            done |= hit & !live & !pass;
         }
 
         // First-hit AOVs, once per path.
