@@ -1,10 +1,11 @@
-"""integrator.hide_emitters: camera rays see no emitter, while every emitter still lights the scene.
+"""integrator.hide_emitters: emitting shapes are invisible to camera rays, while every emitter still lights the scene.
 
-The same scene and seed render with and without the flag: the flag only drops the camera ray's own emission (it
-draws no random numbers), so the two images are equal wherever the camera ray meets a non-emitting surface, and
-differ by exactly the emitter's radiance where it meets the emitter (a black emitter: nothing else there). The
-background is black and transparent either way's alpha, its radiance gone with the flag. And the importer maps
-Mitsuba's path integrator flag onto it."""
+Mitsuba 3.9.1's camera rays skip emitter shapes (what lies behind one shows through it; bench/scene_fuzz.py round 6:
+6015's edge-on emitter 90x the noise when clfarm drew the shape black). The same scene and seed render with and
+without the flag: away from the emitter the camera rays meet the same surfaces and draw the same numbers (the flag
+draws none), so the images are equal there; through the emitter the hidden image shows the wall behind it, which a
+render without the emitter's shape gives (the emitter faces away from that wall and casts its shadow elsewhere), and
+the sky behind it is black and transparent. And the importer maps Mitsuba's path integrator flag onto it."""
 
 from __future__ import annotations
 
@@ -19,47 +20,48 @@ LE = np.array([4.0, 2.0, 1.0], np.float32)
 SKY = np.array([0.2, 0.3, 0.4], np.float32)
 
 
-def emitter_over_a_floor(hide: bool) -> dict:
-    floor = {"type": "rectangle", "material": {"type": "diffuse", "reflectance": 0.5}, "transform": [{"scale": 3.0}, {"rotate_x": -90}]}
-    lamp = {
-        "type": "sphere",
-        "radius": 0.5,
+def lamp_before_a_wall(hide: bool, lamp: bool = True) -> dict:
+    """A one-sided emitting square facing the camera, its lower half before a wall, its upper half before the sky;
+    the wall lit by the sky and a directional light whose shadow of the lamp falls beside what the lamp hides."""
+    wall = {"type": "rectangle", "material": {"type": "diffuse", "reflectance": 0.6}, "transform": [{"scale": 1.5}, {"translate": [0, 0, -1]}]}
+    square = {
+        "type": "rectangle",
         "material": {"type": "diffuse", "reflectance": 0.0},
         "emission": LE.tolist(),
-        "transform": [{"translate": [0, 1.0, 0]}],
+        "transform": [{"scale": 0.4}, {"translate": [0, 1.0, 1.0]}],
     }
     d = scene(
-        [floor, lamp],
-        lights=[{"type": "environment", "radiance": SKY.tolist()}],
-        cam=camera((0, 2.5, 5), (0, 0.5, 0), fov=45),
+        [wall, square] if lamp else [wall],
+        lights=[{"type": "environment", "radiance": SKY.tolist()}, {"type": "directional", "direction": [0.6, -0.3, -1.0], "irradiance": 2.0}],
+        cam=camera((0, 0, 5), (0, 0, 0), fov=40),
         width=32,
         height=32,
-        spp=8,
-        max_depth=3,
+        spp=64,
+        max_depth=2,
         tile_size=32,
     )
     d["integrator"]["hide_emitters"] = hide
     return d
 
 
-def test_hidden_emitters_light_the_scene_but_camera_rays_do_not_see_them():
-    shown = render_frame(validate_scene(emitter_over_a_floor(False)))[0].rgba
-    hidden = render_frame(validate_scene(emitter_over_a_floor(True)))[0].rgba
-    diff = shown[..., :3] - hidden[..., :3]
+def test_camera_rays_go_through_hidden_emitters_which_still_light_the_scene():
+    shown = render_frame(validate_scene(lamp_before_a_wall(False)))[0].rgba
+    hidden = render_frame(validate_scene(lamp_before_a_wall(True)))[0].rgba
+    without = render_frame(validate_scene(lamp_before_a_wall(True, lamp=False)))[0].rgba
+    lamp = np.all(np.abs(shown[..., :3] - LE) < 1e-4, axis=-1)  # every sample met the (black) emitter
     sky = shown[..., 3] < 1e-6
-    lamp = np.all(np.abs(diff - LE) < 1e-4, axis=-1)  # camera rays that met the emitter in all the pixel's samples
-    assert sky.sum() > 50 and lamp.sum() > 10
-    np.testing.assert_allclose(shown[sky][:, :3], np.broadcast_to(SKY, (sky.sum(), 3)), rtol=1e-5)
+    over_sky = lamp & (without[..., 3] < 1e-6)
+    over_wall = lamp & (without[..., 3] > 1 - 1e-6)
+    assert sky.sum() > 50 and over_sky.sum() > 8 and over_wall.sum() > 8
     np.testing.assert_array_equal(hidden[sky], 0.0)  # the environment is not seen either
-    np.testing.assert_array_equal(hidden[..., 3], shown[..., 3])  # coverage: the shapes are still there
-    np.testing.assert_allclose(hidden[lamp][:, :3], 0.0, atol=1e-6)  # a black emitter seen: nothing
-    floor = ~sky & ~lamp & np.all(np.abs(diff) < 1e-6, axis=-1)
-    assert floor.sum() > 300  # the lit floor: the very same image
-    assert hidden[floor][:, :3].mean() > 0.05  # and it is lit (by the hidden lamp and sky)
-    # what differs is only the emitter's silhouette, and by at most its radiance
-    edge = ~sky & ~lamp & ~floor
-    assert edge.sum() < lamp.sum() + 60
-    assert np.all(diff >= -1e-6) and np.all(diff <= LE + 1e-4)
+    np.testing.assert_array_equal(hidden[over_sky], 0.0)  # through the lamp: the sky, hidden and transparent
+    np.testing.assert_array_equal(hidden[over_wall][:, 3], 1.0)  # the wall's coverage
+    # through the lamp, the wall as a render without the lamp's shape shows it (the lamp emits away from it)
+    ratio = hidden[over_wall][:, :3].mean(axis=0) / without[over_wall][:, :3].mean(axis=0)
+    np.testing.assert_allclose(ratio, 1.0, atol=0.04)
+    assert without[over_wall][:, :3].mean() > 0.05
+    rest = ~lamp & ~sky & (np.abs(shown - hidden).max(axis=-1) < 1e-6)
+    assert rest.sum() > 0.8 * (~lamp & ~sky).sum()  # elsewhere the very same image (its silhouette's pixels aside)
 
 
 def import_text(xml: str, folder):
