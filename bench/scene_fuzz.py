@@ -306,8 +306,8 @@ def bsdf(d: Draft, shape: str) -> str:
     elif kind in ("diffuse", "conductor", "roughconductor", "plastic", "roughplastic") and d.chance(0.3):
         body = f'<bsdf type="twosided">{body}</bsdf>'
     d.notes.append(f"{shape}:{kind}{'(2s)' if 'twosided' in body else ''}")
-    if d.sixth and kind in reflective and shape in ("rectangle", "disk", "obj", "ply", "cube") and d.chance(0.3):
-        body = mask(d, body)
+    if d.sixth and kind in reflective and shape in ("rectangle", "disk", "obj", "ply", "cube") and d.chance(0.3) and shape != "disk":
+        body = mask(d, body)  # (a disk's drawn too, the other scenes unchanged: the importer refuses a mask on a disk)
     if d.fifth and not d.sixth and shape in ("rectangle", "ply") and d.chance(0.3):  # a normal map on flat faces (exact there)
         d.files["nrm.png"] = normal_map_image(d.rng)
         body = (

@@ -130,6 +130,7 @@ class _MitsubaImport:
         scene["camera"] = camera
         ensure_light(scene, self.warnings, self.label)
         apply_options(scene, self.options, self.warnings)
+        unread_properties(objects, self.ctx)
         return ImportResult(scene=scene, files=self.files, warnings=self.warnings)
 
     # -- shapes ----------------------------------------------------------------------------
@@ -210,6 +211,12 @@ class _MitsubaImport:
                     "an area emitter on a thindielectric: Mitsuba 3.9.1 loses much of its emission past max_depth 1 "
                     "(its pane transmits as a Null lobe); clfarm emits it at every depth",
                 )
+        if bsdfs and "opacity" in _surface_of(out["material"], materials):
+            if t == "disk":
+                raise ImportRefused(f"{bsdfs[0].label()}: a mask (opacity) on a disk is not supported (clfarm's disk takes no opacity); use a rectangle or a mesh")
+            if "emission" in out:
+                # bench/scene_fuzz.py round 6 (6019): Mitsuba's area emitter ignores the mask
+                self.ctx.warn(bsdfs[0], "a mask on an emitting shape: Mitsuba 3.9.1 emits over the whole shape, its cut-out holes too; clfarm's holes emit nothing")
         if not bsdfs:
             # Mitsuba's default BSDF: one-sided diffuse 0.5, or black on an emitter (src/render/shape.cpp)
             grey = 0.0 if "emission" in out else 0.5
@@ -597,6 +604,32 @@ def mitsuba_cube_mesh(turn_v: bool) -> dict:
         uvs += [[u, 1 - v] if turn_v else [u, v] for u, v in corner_uvs]
         indices += [[base, base + 1, base + 2], [base + 3, base, base + 2]]
     return {"vertices": vertices, "indices": indices, "normals": normals, "uvs": uvs}
+
+
+# Properties the importer leaves unread on purpose: they change no pixel of the image clfarm writes (the sampler's
+# jitter and the film's output format, banner and border handling are Mitsuba's noise and file choices).
+HARMLESS = {
+    "sampler": {"jitter", "scramble_seed"},
+    "film": {"pixel_format", "file_format", "banner", "sample_border", "compensate", "high_quality_edges"},
+    "bsdf": {"sample_visible"},
+}
+
+
+def unread_properties(objects: list[Obj], ctx) -> None:
+    """A warning for each property of each plugin (nested ones too, each object once) that the importer never read:
+    Mitsuba refuses a property it does not know, and uses one it knows; either way clfarm's image drops it, and the
+    warning names the plugin and the field (bench/scene_fuzz.py round 6: principal_point_offset_x was dropped silently)."""
+    seen: set[int] = set()
+    todo = list(objects)
+    while todo:
+        obj = todo.pop()
+        if id(obj) in seen:
+            continue
+        seen.add(id(obj))
+        todo.extend(child for _, child in obj.children)
+        for name in obj.props:
+            if name not in obj.used and name not in HARMLESS.get(obj.tag, ()):
+                ctx.warn(obj, f"'{name}' is not read by the importer: dropped (the image is rendered without it)")
 
 
 def _surface_of(material, materials: dict) -> dict:

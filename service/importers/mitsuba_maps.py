@@ -183,6 +183,9 @@ def mask(obj: Obj, m: dict, ctx, texture, number) -> dict:
     ctx.warn(
         obj,
         "opacity cut out below 0.5 (Mitsuba's mask blends stochastically: the same where the opacity is 0 or 1); "
-        "clfarm reads an image's alpha channel (else its first channel) where Mitsuba reads its RGB luminance",
+        "clfarm reads an image's alpha channel (else its first channel) where Mitsuba reads its RGB luminance. "
+        "Mitsuba 3.9.1's path tracer also tests shadow rays against the whole shape (a cut-out casts the shape's full "
+        "shadow of point, spot and directional lights) and counts each crossing of a hole against max_depth; "
+        "clfarm's holes are not there for any ray",
     )
     return m

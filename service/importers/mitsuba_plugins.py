@@ -471,6 +471,10 @@ def integrator(obj: Obj | None, ctx: Context, max_depth_limit: int) -> dict:
         return {"type": "path", "max_depth": max_depth_limit, "rr_depth": 5}
     t = obj.type
     depth = int(obj.number("max_depth", -1))
+    if depth == 0:  # Mitsuba's path integrator returns black (path.cpp: max_depth 0 renders nothing)
+        raise ImportRefused(f"{obj.label()}: max_depth 0 renders nothing (Mitsuba's image is black); give max_depth >= 1 or -1")
+    if obj.number("rr_depth", 5) <= 0:  # Mitsuba refuses it too
+        raise ImportRefused(f"{obj.label()}: rr_depth must be greater than zero (Mitsuba refuses {obj.number('rr_depth', 5):g})")
     out = {"type": "path", "max_depth": max_depth_limit if depth < 0 else max(depth, 1), "rr_depth": max(int(obj.number("rr_depth", 5)), 1)}
     if obj.get("hide_emitters", False, ("boolean",)):
         out["hide_emitters"] = True

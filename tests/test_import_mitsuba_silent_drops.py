@@ -1,0 +1,89 @@
+"""What the Mitsuba importer cannot render as Mitsuba does is never silent (bench/scene_fuzz.py round 6).
+
+A property the importer never reads warns, naming the plugin and the field (Mitsuba refuses a property it does
+not know and uses one it knows: `principal_point_offset_x` shifted Mitsuba's image while clfarm's stayed centred,
+without a word). Mitsuba's path integrator renders black at max_depth 0 and refuses rr_depth 0 (probed with 3.9.1):
+both refused, naming the integrator. A mask on a disk is refused by the importer, naming the mask's line (it was a
+validation error of the converted scene, `shapes[2].material`, naming no XML). A mask on an emitting shape warns
+(Mitsuba emits over its holes too)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from service.importers import FolderSource, Options, import_bytes, import_path
+from service.importers.errors import ImportRefused
+from service.scene import Limits, validate_scene
+
+REFERENCES = Path(__file__).parent / "data" / "import" / "mitsuba"
+SENSOR = """<sensor type="perspective"><float name="fov" value="40"/>{extra}
+<transform name="to_world"><lookat origin="0, 1, 5" target="0, 0, 0" up="0, 1, 0"/></transform>
+<sampler type="stratified"><integer name="sample_count" value="4"/><boolean name="jitter" value="false"/></sampler>
+<film type="hdrfilm"><integer name="width" value="16"/><integer name="height" value="16"/>
+<string name="pixel_format" value="rgba"/><rfilter type="box"/></film></sensor>"""
+MASK = """<bsdf type="mask"><texture type="checkerboard" name="opacity"><rgb name="color0" value="0"/>
+<rgb name="color1" value="1"/></texture><bsdf type="diffuse"/></bsdf>"""
+
+
+def _import(body: str, tmp_path):
+    text = f'<scene version="3.0.0">\n{body}\n<emitter type="constant"/></scene>'
+    return import_bytes("mitsuba", text.encode(), "s.xml", FolderSource(tmp_path), Limits(), Options())
+
+
+def _unread(result) -> list[str]:
+    return [w for w in result.warnings if "is not read by the importer" in w]
+
+
+def test_an_unread_property_warns_naming_its_plugin_and_field(tmp_path):
+    body = SENSOR.format(extra='<float name="principal_point_offset_x" value="0.1"/>') + (
+        '<shape type="sphere"><float name="bogus" value="1"/><bsdf type="diffuse"><float name="shine" value="2"/></bsdf></shape>'
+    )
+    unread = _unread(_import(body, tmp_path))
+    assert len(unread) == 3
+    assert any("'principal_point_offset_x'" in w and '<sensor type="perspective">' in w and "s.xml line 2" in w for w in unread)
+    assert any("'bogus'" in w and '<shape type="sphere">' in w for w in unread)
+    assert any("'shine'" in w and '<bsdf type="diffuse">' in w for w in unread)
+
+
+def test_what_the_importer_reads_or_knows_to_be_harmless_does_not_warn(tmp_path):
+    body = SENSOR.format(extra='<float name="near_clip" value="0.1"/>') + (
+        '<shape type="sphere"><point name="center" x="0" y="0" z="0"/><float name="radius" value="0.5"/>'
+        '<bsdf type="roughconductor"><string name="material" value="Au"/><float name="alpha" value="0.2"/>'
+        '<boolean name="sample_visible" value="false"/></bsdf></shape>'
+    )
+    assert _unread(_import(body, tmp_path)) == []  # the sampler's jitter and the film's pixel_format too
+    # and none of the reference scenes (every supported plugin) leaves a property unread
+    for path in sorted(REFERENCES.glob("*.xml")):
+        result, _ = import_path(path, options=Options(spp=4))
+        assert _unread(result) == [], path.name
+
+
+@pytest.mark.parametrize(
+    "integrator, needle",
+    [('<integer name="max_depth" value="0"/>', "max_depth 0 renders nothing"), ('<integer name="rr_depth" value="0"/>', "rr_depth must be greater than zero")],
+)
+def test_a_path_integrator_mitsuba_renders_black_or_refuses_is_refused(tmp_path, integrator, needle):
+    with pytest.raises(ImportRefused) as e:
+        _import(f'<integrator type="path">{integrator}</integrator>' + SENSOR.format(extra=""), tmp_path)
+    assert needle in str(e.value) and '<integrator type="path">' in str(e.value)
+    ok = _import('<integrator type="path"><integer name="max_depth" value="1"/><integer name="rr_depth" value="1"/></integrator>', tmp_path)
+    assert (ok.scene["integrator"]["max_depth"], ok.scene["integrator"]["rr_depth"]) == (1, 1)
+
+
+def test_a_mask_on_a_disk_is_refused_by_the_importer_naming_the_mask(tmp_path):
+    with pytest.raises(ImportRefused) as e:
+        _import(f'<shape type="disk">\n{MASK}</shape>', tmp_path)
+    assert "a mask (opacity) on a disk is not supported" in str(e.value) and "s.xml line 3" in str(e.value)
+    # the same mask on a rectangle converts to a valid scene
+    validate_scene(_import(f'<shape type="rectangle">\n{MASK}</shape>', tmp_path).scene)
+
+
+def test_a_mask_on_an_emitting_shape_warns_that_mitsuba_emits_over_its_holes(tmp_path):
+    emitter = '<emitter type="area"><rgb name="radiance" value="2"/></emitter>'
+    lit = _import(f'<shape type="rectangle">{MASK}{emitter}</shape>', tmp_path)
+    assert any("a mask on an emitting shape" in w for w in lit.warnings)
+    unlit = _import(f'<shape type="rectangle">{MASK}</shape>', tmp_path)
+    assert not any("a mask on an emitting shape" in w for w in unlit.warnings)
+    assert any("shadow rays against the whole shape" in w for w in unlit.warnings)  # Mitsuba's mask and its path tracer
