@@ -67,8 +67,9 @@ class PathIntegrator(IntegratorBase):
     )
     hide_emitters: bool = Field(
         default=False,
-        description="camera rays see no emitter: emitting surfaces and the environment seen directly add nothing (the "
-        "background is transparent), while they still light the scene (Mitsuba's path integrator hide_emitters)",
+        description="camera rays see no emitter: they go on through emitting shapes as if these were not there (what "
+        "lies behind shows) and see no environment (the background is transparent), while the emitters still light "
+        "the scene (Mitsuba 3.9.1's path integrator hide_emitters; path integrator)",
     )
 
     @model_validator(mode="after")
