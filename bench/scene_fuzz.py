@@ -23,7 +23,13 @@ and two to four emitters of different kinds. The fifth (5000+): Mitsuba's twosid
 every shape (open rectangles and disks too, their back faces seen), anisotropic roughconductors (alpha_u, alpha_v),
 normalmaps on flat faces (rectangles, the prism PLY), to_uv scales with u and v apart, envmaps turned about a random
 axis, directional, point and spot at once, area emitters on objects more often, orthographic cameras, portrait
-and 5:3 films, max_depth 1, 2 and -1 more often. ``--only 3,7`` reruns scenes by index.
+and 5:3 films, max_depth 1, 2 and -1 more often. The sixth (6000+): ``mask`` (a 0/1 checkerboard or a nearest raw
+bitmap opacity) on rectangles, cubes, OBJs and PLYs, a light inside glass (an emitting sphere or a point light inside
+a dielectric or roughdielectric sphere or cube), a rectangle emitter seen edge-on, tinted glass (RGB
+specular_reflectance and specular_transmittance, one channel low), Mitsuba's stratified, multijitter, orthogonal and
+ldsampler samplers (clfarm renders Sobol': only the noise may change), mitchell (random B, C), catmullrom and lanczos
+filters, hide_emitters, a constant sky with a sun-like directional light, 17×9 and 1:3 films, max_depth 1-3 and
+rr_depth 1-2 more often; no normal maps (round 5's documented difference). ``--only 3,7`` reruns scenes by index.
 """
 
 from __future__ import annotations

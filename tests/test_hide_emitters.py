@@ -23,7 +23,11 @@ SKY = np.array([0.2, 0.3, 0.4], np.float32)
 def lamp_before_a_wall(hide: bool, lamp: bool = True) -> dict:
     """A one-sided emitting square facing the camera, its lower half before a wall, its upper half before the sky;
     the wall lit by the sky and a directional light whose shadow of the lamp falls beside what the lamp hides."""
-    wall = {"type": "rectangle", "material": {"type": "diffuse", "reflectance": 0.6}, "transform": [{"scale": 1.5}, {"translate": [0, 0, -1]}]}
+    wall = {
+        "type": "rectangle",
+        "material": {"type": "diffuse", "reflectance": 0.6},
+        "transform": [{"scale": 1.5}, {"translate": [0, 0, -1]}],
+    }
     square = {
         "type": "rectangle",
         "material": {"type": "diffuse", "reflectance": 0.0},
@@ -32,7 +36,10 @@ def lamp_before_a_wall(hide: bool, lamp: bool = True) -> dict:
     }
     d = scene(
         [wall, square] if lamp else [wall],
-        lights=[{"type": "environment", "radiance": SKY.tolist()}, {"type": "directional", "direction": [0.6, -0.3, -1.0], "irradiance": 2.0}],
+        lights=[
+            {"type": "environment", "radiance": SKY.tolist()},
+            {"type": "directional", "direction": [0.6, -0.3, -1.0], "irradiance": 2.0},
+        ],
         cam=camera((0, 0, 5), (0, 0, 0), fov=40),
         width=32,
         height=32,

@@ -62,7 +62,10 @@ def test_what_the_importer_reads_or_knows_to_be_harmless_does_not_warn(tmp_path)
 
 @pytest.mark.parametrize(
     "integrator, needle",
-    [('<integer name="max_depth" value="0"/>', "max_depth 0 renders nothing"), ('<integer name="rr_depth" value="0"/>', "rr_depth must be greater than zero")],
+    [
+        ('<integer name="max_depth" value="0"/>', "max_depth 0 renders nothing"),
+        ('<integer name="rr_depth" value="0"/>', "rr_depth must be greater than zero"),
+    ],
 )
 def test_a_path_integrator_mitsuba_renders_black_or_refuses_is_refused(tmp_path, integrator, needle):
     with pytest.raises(ImportRefused) as e:

@@ -213,10 +213,17 @@ class _MitsubaImport:
                 )
         if bsdfs and "opacity" in _surface_of(out["material"], materials):
             if t == "disk":
-                raise ImportRefused(f"{bsdfs[0].label()}: a mask (opacity) on a disk is not supported (clfarm's disk takes no opacity); use a rectangle or a mesh")
+                raise ImportRefused(
+                    f"{bsdfs[0].label()}: a mask (opacity) on a disk is not supported (clfarm's disk takes no opacity); "
+                    "use a rectangle or a mesh"
+                )
             if "emission" in out:
                 # bench/scene_fuzz.py round 6 (6019): Mitsuba's area emitter ignores the mask
-                self.ctx.warn(bsdfs[0], "a mask on an emitting shape: Mitsuba 3.9.1 emits over the whole shape, its cut-out holes too; clfarm's holes emit nothing")
+                self.ctx.warn(
+                    bsdfs[0],
+                    "a mask on an emitting shape: Mitsuba 3.9.1 emits over the whole shape, its cut-out holes too; "
+                    "clfarm's holes emit nothing",
+                )
         if not bsdfs:
             # Mitsuba's default BSDF: one-sided diffuse 0.5, or black on an emitter (src/render/shape.cpp)
             grey = 0.0 if "emission" in out else 0.5
