@@ -523,7 +523,7 @@ def sensor(d: Draft, spp: int, width: int, height: int) -> str:
         d.notes.append(f"near{near:.2g}")
     up = "0, 1, 0" if not (d.wider and d.chance(0.5)) else _rgb((d.u(-0.5, 0.5), 1.0, d.u(-0.5, 0.5)))
     d.eye = origin
-    if d.sixth and d.chance(0.5):  # every filter the importer maps (lanczos: approximated by Mitchell, warned)
+    if d.sixth and d.chance(0.5):  # every filter the importer maps
         filt = d.pick(('<rfilter type="mitchell"/>', '<rfilter type="catmullrom"/>', '<rfilter type="tent"/>', '<rfilter type="lanczos"/>'))
         if "mitchell" in filt and d.chance(0.5):
             filt = f'<rfilter type="mitchell"><float name="B" value="{d.u(0, 1):.3g}"/><float name="C" value="{d.u(0, 1):.3g}"/></rfilter>'

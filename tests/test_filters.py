@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy import special
+from scipy import integrate, special
 
 import kernels
-from service.scene.film import BoxFilter, GaussianFilter, MitchellFilter, TentFilter
+from service.scene.film import BoxFilter, GaussianFilter, LanczosFilter, MitchellFilter, TentFilter
 from worker.film import filter_params
 
 KERNEL = r"""
@@ -83,6 +83,11 @@ def gaussian_integral_1d(sigma, r):
     return sigma * math.sqrt(2 * math.pi) * special.erf(r / (sigma * math.sqrt(2))) - 2 * r * math.exp(-r * r / (2 * sigma * sigma))
 
 
+def lanczos_integral_1d(r):
+    # sinc(x) sinc(x/r) has no closed-form integral: adaptive quadrature of the formula (numpy's sinc: sin(πt)/(πt))
+    return integrate.quad(lambda x: np.sinc(x) * np.sinc(x / r), -r, r, limit=200, epsabs=1e-12)[0]
+
+
 CASES = [
     (BoxFilter(radius=0.5), (2 * 0.5) ** 2),
     (BoxFilter(radius=1.5), (2 * 1.5) ** 2),
@@ -92,6 +97,7 @@ CASES = [
     (GaussianFilter(sigma=1.0, radius=1.5), gaussian_integral_1d(1.0, 1.5) ** 2),
     (MitchellFilter(radius=2.0), (2.0 / 2) ** 2),
     (MitchellFilter(radius=3.0, b=0.0, c=0.5), (3.0 / 2) ** 2),
+    *((LanczosFilter(radius=r), lanczos_integral_1d(r) ** 2) for r in (2.0, 3.0)),
 ]
 
 
@@ -123,6 +129,28 @@ def test_gaussian_matches_mitsuba_reference(eval_filter):
 def test_mitchell_has_negative_lobes(eval_filter):
     w = eval_filter(MitchellFilter(radius=2.0), np.linspace(-2, 2, 4001))
     assert w.min() < 0.0 and w.max() == pytest.approx(8.0 / 9.0, rel=1e-4)  # M(0) = (6 - 2B)/6
+
+
+def test_lanczos_is_mitsubas(eval_filter):
+    """Mitsuba's lanczos (radius = lobes), its own eval where Mitsuba is installed, else its formula
+    sin(πx)·sin(πx/r) / (πx·πx/r): the importer maps rfilter lanczos onto it (bench/scene_fuzz.py 6049)."""
+    xs = np.array([0.0, 1e-5, 0.13, 0.5, 0.999, 1.0, 1.37, 2.2, 2.71, 2.999])
+    for lobes in (2, 3):
+        try:
+            import mitsuba as mi
+
+            mi.set_variant("scalar_rgb")
+            mf = mi.load_dict({"type": "lanczos", "lobes": lobes})
+            assert mf.radius() == pytest.approx(lobes)
+            expected = np.array([mf.eval(float(x)) for x in xs])
+        except ImportError:
+            px = np.pi * xs
+            with np.errstate(invalid="ignore", divide="ignore"):
+                expected = np.where(xs < 1e-4, 1.0, np.sin(px) * np.sin(px / lobes) / (px * px / lobes))
+        got = eval_filter(LanczosFilter(radius=float(lobes)), np.concatenate([xs, -xs]))
+        np.testing.assert_allclose(got[: len(xs)], expected, atol=2e-6)
+        np.testing.assert_allclose(got[len(xs) :], expected, atol=2e-6)  # even
+    assert eval_filter(LanczosFilter(radius=3.0), np.array([1.5, 2.5])).tolist()[0] < 0.0  # its negative lobe
 
 
 WIDE_CASES = [*(c[0] for c in CASES), GaussianFilter(sigma=0.1, radius=2.0), GaussianFilter(sigma=0.05, radius=3.0)]

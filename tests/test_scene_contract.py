@@ -67,7 +67,7 @@ def test_examples_validate():
             lambda d: d["shapes"][0].update(material={"type": "diffuse", "reflectance": 1.5}),
             "shapes[0].material.reflectance[0]: must be <= 1",
         ),
-        (lambda d: d["film"].update(filter={"type": "lanczos"}), "film.filter: must be one of"),
+        (lambda d: d["film"].update(filter={"type": "sinc"}), "film.filter: must be one of"),
         (lambda d: d["film"].update(crop={"x0": 0, "y0": 0, "x1": 99, "y1": 4}), "film.crop: must lie inside the film"),
         (lambda d: d["integrator"].update(max_depth=0), "integrator.max_depth: must be >= 1"),
         (

@@ -6,6 +6,7 @@
 //   2 gaussian  f1 = max(0, exp(-x^2/(2 s^2)) - exp(-r^2/(2 s^2)))       p0 = -1/(2 s^2),
 //               p1 = exp(-r^2/(2 s^2)) (both precomputed by the host: worker/film.py filter_params)
 //   3 mitchell  f1 = M_{B,C}(2x/r), the Mitchell-Netravali cubic on [-2,2] p0 = B, p1 = C
+//   4 lanczos   f1 = sinc(x) sinc(x/r), sinc(t) = sin(pi t)/(pi t)    (Mitsuba's lanczos, r = its lobes)
 // One text, two types: filter1 takes a float or a float8 (eight positions at once,
 // film/splat.cl's per-sample weight rows); the scalar one is the one tested, the float8
 // one differs only in its exp (filter_exp8, inline: within float rounding of the scalar).
@@ -14,7 +15,7 @@
 
 #include "core/math.cl"
 
-// FILTER_BOX, FILTER_TENT, FILTER_GAUSSIAN, FILTER_MITCHELL: kernels/layout/film.py.
+// FILTER_BOX, FILTER_TENT, FILTER_GAUSSIAN, FILTER_MITCHELL, FILTER_LANCZOS: kernels/layout/film.py.
 
 #define FILTER_DEFS(T, IT, ABS, EXP)                                                                     \
     inline __attribute__((overloadable)) T mitchell1(T x, float B, float C) {                          \
@@ -25,6 +26,14 @@
                        (-12.0f * B - 48.0f * C) * x + (8.0f * B + 24.0f * C)) * (1.0f / 6.0f);         \
         return x < 1.0f ? near : (x < 2.0f ? far : (T)(0.0f));                                         \
     }                                                                                                  \
+    /* sinc(x) sinc(x/r); 1 within 1e-4 of 0, where the quotient is 0/0 (and within float rounding 1) */ \
+    inline __attribute__((overloadable)) T lanczos1(T x, float r) {                                    \
+        const T a = ABS(x);                                                                            \
+        const T px = 3.14159265358979f * a;                                                            \
+        const T q = px / r;                                                                            \
+        const T s = (sin(px) * sin(q)) / (px * q);                                                     \
+        return a < 1e-4f ? (T)(1.0f) : s;                                                              \
+    }                                                                                                  \
     /* One axis of the filter; the support is the half-open [-r, r) so that box */                     \
     /* filters of radius 1/2 partition the film exactly. */                                            \
     inline __attribute__((overloadable)) T filter1(int type, float r, float p0, float p1, T x) {      \
@@ -34,6 +43,7 @@
             case FILTER_TENT: { T t = 1.0f - ABS(x) / r; f = t > 0.0f ? t : (T)(0.0f); break; }        \
             case FILTER_GAUSSIAN: { T g = EXP(p0 * x * x) - p1; f = g > 0.0f ? g : (T)(0.0f); break; } \
             case FILTER_MITCHELL: f = mitchell1(2.0f * x / r, p0, p1); break;                          \
+            case FILTER_LANCZOS: f = lanczos1(x, r); break;                                            \
         }                                                                                              \
         return (x < -r || x >= r) ? (T)(0.0f) : f;                                                     \
     }

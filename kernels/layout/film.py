@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from .records import Constants
 
-FILTER_CODES = {"box": 0, "tent": 1, "gaussian": 2, "mitchell": 3}
+FILTER_CODES = {"box": 0, "tent": 1, "gaussian": 2, "mitchell": 3, "lanczos": 4}
 
 CODES = Constants({f"FILTER_{t.upper()}": c for t, c in FILTER_CODES.items()}, "reconstruction filter types")
 SPLAT = Constants({"SPLAT_TABLE_MAX_MARGIN": 3, "SPLAT_CHANNELS": 5}, "splat table: largest margin, channels (r, g, b, coverage, weight)")

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..scene.film import BoxFilter, Film, GaussianFilter, MitchellFilter, TentFilter
+from ..scene.film import BoxFilter, Film, GaussianFilter, LanczosFilter, MitchellFilter, TentFilter
 
 CHANNELS = ("R", "G", "B")
 
@@ -72,6 +72,8 @@ def filter1(f, x: np.ndarray) -> np.ndarray:
         near = ((12 - 9 * b - 6 * c) * a**3 + (-18 + 12 * b + 6 * c) * a**2 + (6 - 2 * b)) / 6.0
         far = ((-b - 6 * c) * a**3 + (6 * b + 30 * c) * a**2 + (-12 * b - 48 * c) * a + (8 * b + 24 * c)) / 6.0
         v = np.where(a < 1.0, near, np.where(a < 2.0, far, 0.0))
+    elif isinstance(f, LanczosFilter):
+        v = np.sinc(x) * np.sinc(x / r)  # numpy's sinc is sin(πt)/(πt)
     else:
         raise ValueError(f"film.filter: unknown filter {f!r}")
     return np.where((x < -r) | (x >= r), 0.0, v)

@@ -25,8 +25,7 @@ Approximated, with a warning naming the element: anisotropic alphas
 (clfarm's tangent follows the normal); ``roughplastic`` (→ ``rough_plastic``, a
 textured diffuse_reflectance too: its base lit through the smooth coat's Fresnel
 transmittance; alpha below 1e-4: the smooth ``plastic``); ``bumpmap`` (dropped); ``mask``'s partial opacities (cut
-at 0.5); ``lanczos`` (Mitchell); sampled and blackbody spectra (converted once
-to RGB by `service.scene.spectra`).
+at 0.5); sampled and blackbody spectra (converted once to RGB by `service.scene.spectra`).
 Emitters, sensors and shapes: `service.importers.mitsuba`. Anything else is
 refused, naming the element and the plugin.
 """
@@ -460,9 +459,11 @@ def rfilter(obj: Obj | None, ctx: Context) -> dict:
         return {"type": "mitchell", "radius": 2.0, "b": obj.number("B", 1.0 / 3.0), "c": obj.number("C", 1.0 / 3.0)}
     if t == "catmullrom":
         return {"type": "mitchell", "radius": 2.0, "b": 0.0, "c": 0.5}
-    if t == "lanczos":
-        ctx.warn(obj, "rendered with the Mitchell filter (no Lanczos filter yet)")
-        return {"type": "mitchell", "radius": 2.0, "b": 1.0 / 3.0, "c": 1.0 / 3.0}
+    if t == "lanczos":  # Mitsuba's lanczos: radius = lobes, sinc(x)·sinc(x/lobes) (exact since round 6 of scene_fuzz)
+        lobes = int(obj.number("lobes", 3))
+        if not 1 <= lobes <= 16:
+            raise ImportRefused(f"{obj.label()}: lobes {lobes} must lie in [1, 16]")
+        return {"type": "lanczos", "radius": float(lobes)}
     raise ImportRefused(f"{obj.label()}: the reconstruction filter '{t}' is not supported")
 
 

@@ -14,6 +14,8 @@ exceeds the radius; the integrals are what ``tests/test_filters.py`` checks):
 * ``gaussian`` f1 = max(0, e^{−x²/2σ²} − e^{−r²/2σ²})  ∫ f1 = σ√(2π)·erf(r/(σ√2)) − 2r·e^{−r²/2σ²}
 * ``mitchell`` f1 = M_{B,C}(2x/r), the Mitchell–Netravali cubic on [−2, 2]  ∫∫ f = (r/2)²
   (it has negative lobes; pixels where Σ f ≤ 0 fall back to 0).
+* ``lanczos``  f1 = sinc(x)·sinc(x/r), sinc(t) = sin(πt)/(πt): Mitsuba's lanczos with r = its ``lobes``
+  (negative lobes too; its integral has no closed form: tests/test_filters.py integrates the formula).
 """
 
 from __future__ import annotations
@@ -58,7 +60,14 @@ class MitchellFilter(ContractModel):
     c: float = Field(default=1.0 / 3.0, ge=0.0, le=1.0, description="Mitchell-Netravali C")
 
 
-Filter = Annotated[BoxFilter | TentFilter | GaussianFilter | MitchellFilter, Field(discriminator="type")]
+class LanczosFilter(ContractModel):
+    type: Literal["lanczos"] = Field(default="lanczos", description="`lanczos`: the Lanczos-windowed sinc, sinc(x)·sinc(x/radius) (negative lobes)")
+    radius: float = Field(
+        default=3.0, ge=MIN_FILTER_SIZE, le=16.0, description="half-width in pixels: the window's lobes (Mitsuba's `lobes`, default 3)"
+    )
+
+
+Filter = Annotated[BoxFilter | TentFilter | GaussianFilter | MitchellFilter | LanczosFilter, Field(discriminator="type")]
 
 
 def filter_margin(f) -> int:
