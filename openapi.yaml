@@ -5692,6 +5692,7 @@ components:
             mapping:
               box: '#/components/schemas/BoxFilter'
               gaussian: '#/components/schemas/GaussianFilter'
+              lanczos: '#/components/schemas/LanczosFilter'
               mitchell: '#/components/schemas/MitchellFilter'
               tent: '#/components/schemas/TentFilter'
             propertyName: type
@@ -5700,6 +5701,7 @@ components:
           - $ref: '#/components/schemas/TentFilter'
           - $ref: '#/components/schemas/GaussianFilter'
           - $ref: '#/components/schemas/MitchellFilter'
+          - $ref: '#/components/schemas/LanczosFilter'
           title: Filter
         crop:
           anyOf:
@@ -6056,6 +6058,24 @@ components:
       - frame
       - value
       title: Key
+      type: object
+    LanczosFilter:
+      additionalProperties: false
+      properties:
+        type:
+          const: lanczos
+          default: lanczos
+          description: '`lanczos`: the Lanczos-windowed sinc, sinc(x)·sinc(x/radius) (negative lobes)'
+          title: Type
+          type: string
+        radius:
+          default: 3.0
+          description: 'half-width in pixels: the window''s lobes (Mitsuba''s `lobes`, default 3)'
+          maximum: 16.0
+          minimum: 0.001
+          title: Radius
+          type: number
+      title: LanczosFilter
       type: object
     Matrix:
       additionalProperties: false
@@ -6608,8 +6628,9 @@ components:
           type: integer
         hide_emitters:
           default: false
-          description: 'camera rays see no emitter: emitting surfaces and the environment seen directly add nothing (the background
-            is transparent), while they still light the scene (Mitsuba''s path integrator hide_emitters)'
+          description: 'camera rays see no emitter: they go on through emitting shapes as if these were not there (what lies
+            behind shows) and see no environment (the background is transparent), while the emitters still light the scene
+            (Mitsuba 3.9.1''s path integrator hide_emitters; path integrator)'
           title: Hide Emitters
           type: boolean
       title: PathIntegrator
