@@ -186,7 +186,7 @@ def test_tiled_equals_untiled_and_the_light_image_belongs_to_its_tile():
     assert plain.shape == (W, W, 3)
 
 
-FILTERS = [{"type": "box"}, {"type": "tent", "radius": 1.3}, {"type": "gaussian"}, {"type": "mitchell", "radius": 2.5}]
+FILTERS = [{"type": "box"}, {"type": "tent", "radius": 1.3}, {"type": "gaussian"}, {"type": "mitchell", "radius": 2.5}, {"type": "lanczos"}]
 
 
 @pytest.mark.parametrize("flt", FILTERS, ids=lambda f: f["type"])
