@@ -55,6 +55,7 @@ def max_rel_diff(a, b):
         {"type": "mitchell", "radius": 2.0},
         {"type": "box", "radius": 0.5},
         {"type": "tent", "radius": 1.0},
+        {"type": "lanczos", "radius": 3.0},  # margin 3: the splat table's largest
     ],
 )
 def test_tiled_equals_untiled(filt):

@@ -61,7 +61,9 @@ class MitchellFilter(ContractModel):
 
 
 class LanczosFilter(ContractModel):
-    type: Literal["lanczos"] = Field(default="lanczos", description="`lanczos`: the Lanczos-windowed sinc, sinc(x)·sinc(x/radius) (negative lobes)")
+    type: Literal["lanczos"] = Field(
+        default="lanczos", description="`lanczos`: the Lanczos-windowed sinc, sinc(x)·sinc(x/radius) (negative lobes)"
+    )
     radius: float = Field(
         default=3.0, ge=MIN_FILTER_SIZE, le=16.0, description="half-width in pixels: the window's lobes (Mitsuba's `lobes`, default 3)"
     )
