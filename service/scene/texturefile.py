@@ -16,6 +16,7 @@ API's check: the header, then the whole decode a worker would do, a band of rows
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -86,24 +87,12 @@ check, not the 1.5 GiB its full float decode took, once per submission and per c
 def _decode_in_bands(path: str) -> None:
     """Decode the whole image as `load_texture` does (every pixel, the decoder's errors, finite
     values), a band of rows (or of tile rows) at a time; `TextureFileError` with the reason."""
-    import OpenImageIO as oiio
-
     inp = _open(path)
     try:
         spec = inp.spec()
         if spec.width < 1 or spec.height < 1:
             raise TextureFileError("the image has no pixels")
-        chend = min(spec.nchannels, 3)
-        step = max(1, BAND_TEXELS // spec.width)
-        if spec.tile_width > 0:  # tiled (EXR, TIFF): bands of whole tile rows
-            step = max(1, step // spec.tile_height) * spec.tile_height
-        y_end = spec.y + spec.height
-        for y in range(spec.y, y_end, step):
-            y1 = min(y + step, y_end)
-            if spec.tile_width > 0:
-                px = inp.read_tiles(0, 0, spec.x, spec.x + spec.width, y, y1, spec.z, spec.z + max(1, spec.depth), 0, chend, oiio.FLOAT)
-            else:
-                px = inp.read_scanlines(0, 0, y, y1, spec.z, 0, chend, oiio.FLOAT)
+        for _, px in _bands(inp, spec):
             if px is None or inp.has_error:
                 raise TextureFileError(f"cannot decode the image (truncated or corrupt): {_first_line(inp.geterror())}")
             if not np.all(np.isfinite(px)):
@@ -145,13 +134,25 @@ def load_opacity(data: bytes | Path, format: str) -> np.ndarray:
 
 
 def load_texture(
-    data: bytes | Path, format: str, colorspace: str = "auto", max_texels: int | None = None, clamp: bool = True
+    data: bytes | Path,
+    format: str,
+    colorspace: str = "auto",
+    max_texels: int | None = None,
+    clamp: bool = True,
+    into: Callable[[int, int], np.ndarray] | None = None,
 ) -> np.ndarray:
     """The image as linear RGB, float32 (height, width, 3); ``data`` is its bytes or a file. ``clamp``
-    False keeps values outside [0, 1] but negatives (an HDR environment map's radiance)."""
+    False keeps values outside [0, 1] but negatives (an HDR environment map's radiance).
+
+    ``into(height, width)``, called once the header is read, gives the array to decode into, float32
+    (height, width, c) with c >= 3 (RGB in the first three; a texture atlas's RGBA rows): the image is
+    decoded there a band of rows at a time (`BAND_TEXELS`), converted and checked band by band, so
+    nothing of the image's size exists but that array (a whole-image decode, its float copy and the
+    atlas's RGBA copy took a worker to 4 GiB for a max_texture_texels image). The RGB view of that
+    array is returned. It may raise (a caller's own size limit) before anything is decoded."""
     import OpenImageIO as oiio
 
-    def read(path: str) -> tuple[np.ndarray, bool]:
+    def read(path: str) -> np.ndarray:
         inp = _open(path)
         try:
             spec = inp.spec()
@@ -162,29 +163,44 @@ def load_texture(
                     f"the image is {spec.width}x{spec.height} = {spec.width * spec.height} texels, "
                     f"more than the limit max_texture_texels={max_texels}"
                 )
-            px = inp.read_image(0, 0, 0, min(spec.nchannels, 3), oiio.FLOAT)
-            if px is None or inp.has_error:
-                raise TextureFileError(f"cannot decode the image (truncated or corrupt): {_first_line(inp.geterror())}")
+            out = into(spec.height, spec.width) if into is not None else np.empty((spec.height, spec.width, 3), np.float32)
+            rgb = out[..., :3]
             integer = spec.format.basetype in (oiio.UINT8, oiio.UINT16, oiio.INT8, oiio.INT16)
-            return np.asarray(px, np.float32).reshape(spec.height, spec.width, -1), integer
+            srgb = colorspace == "srgb" or (colorspace == "auto" and integer)
+            for y0, px in _bands(inp, spec):
+                if px is None or inp.has_error:
+                    raise TextureFileError(f"cannot decode the image (truncated or corrupt): {_first_line(inp.geterror())}")
+                px = np.asarray(px, np.float32).reshape(-1, spec.width, px.shape[-1] if px.ndim == 3 else 1)
+                _store_band(px, rgb[y0 - spec.y : y0 - spec.y + px.shape[0]], srgb, clamp)
+            return rgb
         finally:
             inp.close()
 
-    px, integer = read(str(data)) if isinstance(data, Path) else bytes_to_file(data, read, "." + format)
-    if px.shape[2] == 1:
-        px = np.repeat(px, 3, axis=2)
-    elif px.shape[2] == 2:  # grey + alpha
-        px = np.repeat(px[..., :1], 3, axis=2)
-    px = np.require(px, np.float32, ("C", "W"))
-    srgb = colorspace == "srgb" or (colorspace == "auto" and integer)
-    # In place, a band of rows at a time: whole-image temporaries (the clip's copy, the mask,
-    # srgb_to_linear's both branches) took a worker to 4 GiB for a max_texture_texels image.
-    flat = px.reshape(-1)
-    for start in range(0, flat.size, 3 * BAND_TEXELS):
-        band = flat[start : start + 3 * BAND_TEXELS]
-        if not np.all(np.isfinite(band)):
-            raise TextureFileError("the image holds non-finite values")
-        np.clip(band, 0.0, 1.0 if clamp else None, out=band)
-        if srgb:
-            band[:] = srgb_to_linear(band)
-    return px
+    return read(str(data)) if isinstance(data, Path) else bytes_to_file(data, read, "." + format)
+
+
+def _bands(inp, spec):
+    """(first row, pixels) of each band of rows (or of tile rows) of the image's RGB channels, as floats."""
+    import OpenImageIO as oiio
+
+    chend = min(spec.nchannels, 3)
+    step = max(1, BAND_TEXELS // spec.width)
+    if spec.tile_width > 0:  # tiled (EXR, TIFF): bands of whole tile rows
+        step = max(1, step // spec.tile_height) * spec.tile_height
+    y_end = spec.y + spec.height
+    for y in range(spec.y, y_end, step):
+        y1 = min(y + step, y_end)
+        if spec.tile_width > 0:
+            yield y, inp.read_tiles(0, 0, spec.x, spec.x + spec.width, y, y1, spec.z, spec.z + max(1, spec.depth), 0, chend, oiio.FLOAT)
+        else:
+            yield y, inp.read_scanlines(0, 0, y, y1, spec.z, 0, chend, oiio.FLOAT)
+
+
+def _store_band(px: np.ndarray, out: np.ndarray, srgb: bool, clamp: bool) -> None:
+    """A band's decoded channels (rows, width, 1..3) as linear RGB into ``out`` (rows, width, 3):
+    grey (and grey + alpha) broadcast, checked finite, clamped, the sRGB curve undone."""
+    if not np.all(np.isfinite(px)):
+        raise TextureFileError("the image holds non-finite values")
+    band = np.repeat(px[..., :1], 3, axis=2) if px.shape[2] < 3 else np.array(px, np.float32)
+    np.clip(band, 0.0, 1.0 if clamp else None, out=band)
+    out[...] = srgb_to_linear(band) if srgb else band

@@ -23,6 +23,7 @@ from __future__ import annotations
 import io
 import math
 import re
+from collections.abc import Callable
 
 import numpy as np
 from numpy.lib import format as npy_format
@@ -158,11 +159,21 @@ def _positive(dims, what: str) -> None:
         raise VolumeFileError(f"{what} {tuple(dims)} has a dimension < 1")
 
 
-def load_grid(data: bytes, volume: Volume, max_voxels: int | None = None) -> np.ndarray:
-    """The density grid (before ``density_scale``) as float32 [z, y, x]."""
-    out = np.ascontiguousarray(_stored_grid(data, volume, max_voxels), dtype=np.float32)
-    if not np.all(np.isfinite(out)):
-        raise VolumeFileError("the grid holds NaN or infinite values")
+def load_grid(
+    data: bytes, volume: Volume, max_voxels: int | None = None, into: Callable[[tuple[int, int, int]], np.ndarray] | None = None
+) -> np.ndarray:
+    """The density grid (before ``density_scale``) as float32 [z, y, x]: converted from its stored type and
+    checked a slab at a time (`FINITE_CHECK_VOXELS`) into ``into((nz, ny, nx))``, the array a caller
+    gives (a worker's aligned device array), else a fresh one; no whole-grid temporary (numpy's copy
+    of a .npy, a mask of non-finite values) besides it."""
+    grid = _stored_grid(data, volume, max_voxels)
+    out = into(grid.shape) if into is not None else np.empty(grid.shape, np.float32)
+    slab = max(1, FINITE_CHECK_VOXELS // max(1, grid.shape[1] * grid.shape[2]))
+    for z in range(0, grid.shape[0], slab):
+        part = out[z : z + slab]
+        part[...] = grid[z : z + slab]
+        if grid.dtype.kind == "f" and not np.all(np.isfinite(part)):
+            raise VolumeFileError("the grid holds NaN or infinite values")
     return out
 
 
@@ -187,7 +198,8 @@ def grid_problem(data: bytes, volume: Volume, max_voxels: int) -> str | None:
 
 
 def _stored_grid(data: bytes, volume: Volume, max_voxels: int | None) -> np.ndarray:
-    """The grid [z, y, x] in the type it is stored in, its size and type checked."""
+    """The grid [z, y, x] in the type it is stored in, its size and type checked: a view of ``data``
+    where it is stored as it is (raw, .npy, raw NRRD), not a copy."""
     dims = grid_dims(data, volume)
     if max_voxels is not None:
         try:
@@ -208,8 +220,9 @@ def _stored_grid(data: bytes, volume: Volume, max_voxels: int | None) -> np.ndar
         need = nx * ny * nz * dtype.itemsize
         if len(data) - offset != need:  # before numpy allocates the array its header promises
             raise VolumeFileError(f"the .npy data has {len(data) - offset} bytes; shape {(nz, ny, nx)} of {dtype} needs {need}")
-        try:
-            grid = np.load(io.BytesIO(data), allow_pickle=False)
+        try:  # (the header promised exactly these bytes: checked above)
+            fortran = _npy_header(data)[2]
+            grid = np.frombuffer(data, dtype, count=nx * ny * nz, offset=offset).reshape((nz, ny, nx), order="F" if fortran else "C")
         except Exception as e:
             raise VolumeFileError(f"cannot read the .npy array: {e}") from None
     else:

@@ -29,18 +29,21 @@ from service.settings import get_settings
 from ..assets import AssetSource
 from ..device import Device, KernelLauncher
 from ..film import SampleBuffers
+from ..zero_copy import aligned, aligned_empty, read_only_buffer
 from .kernel_binding import N_TILE_ARGS, camera_args, scene_build_options, tile_args
 
 BUILD_OPTIONS = ("-cl-mad-enable",)
 
 
 def load_volume_grid(volume: Volume, assets: AssetSource | None, max_voxels: int | None = None) -> np.ndarray:
-    """The density grid the volume names, float32 [z, y, x] (before density_scale)."""
+    """The density grid the volume names, float32 [z, y, x] (before density_scale), converted a slab at a
+    time into an aligned array that a device buffer is made over as it is (`read_only_buffer`); the
+    file's bytes are let go on return."""
     assets = assets or AssetSource()
     data = assets.source_bytes(volume.file, volume.asset)
     if max_voxels is None:
         max_voxels = get_settings().limits.max_volume_voxels
-    return load_grid(data, volume, max_voxels)
+    return load_grid(data, volume, max_voxels, into=lambda shape: aligned_empty(shape, np.float32))
 
 
 def transfer_table(volume: Volume, n: int = TRANSFER_TABLE_SIZE) -> tuple[np.ndarray, float, float]:
@@ -83,9 +86,27 @@ def block_density_range(grid: np.ndarray, block: int = BLOCK) -> tuple[np.ndarra
     return lo, hi
 
 
+OCCUPANCY_SLAB_BLOCKS = 4
+"""Block layers (along z) `occupancy` takes at once: its temporaries are ~2.5x such a slab of the grid
+(4 MiB of a 512² float32 layer each), not 2.5x the grid (1.3 GiB for 512³: a worker's peak)."""
+
+
 def occupancy(grid: np.ndarray, density_scale: float, table: np.ndarray, d0: float, d1: float) -> np.ndarray:
-    """uint8 (bz, by, bx): 0 where every sample in the block has opacity 0 through the table."""
-    lo, hi = block_density_range(grid)
+    """uint8 (bz, by, bx): 0 where every sample in the block has opacity 0 through the table; a slab of
+    `OCCUPANCY_SLAB_BLOCKS` block layers at a time (a slab's voxels and the layer after it, what its
+    blocks' samples read)."""
+    nz = grid.shape[0]
+    layers = []
+    for b0 in range(0, -(-nz // BLOCK), OCCUPANCY_SLAB_BLOCKS):
+        b1 = min(b0 + OCCUPANCY_SLAB_BLOCKS, -(-nz // BLOCK))
+        slab = grid[b0 * BLOCK : min(b1 * BLOCK, nz - 1) + 1]
+        layers.append(_slab_occupancy(slab, b1 - b0, density_scale, table, d0, d1))
+    return np.concatenate(layers)
+
+
+def _slab_occupancy(slab: np.ndarray, n_layers: int, density_scale: float, table: np.ndarray, d0: float, d1: float) -> np.ndarray:
+    lo, hi = block_density_range(slab)
+    lo, hi = lo[:n_layers], hi[:n_layers]  # (a slab ending on the next layer's first voxel has one block more)
     n = len(table)
     scale = (n - 1) / (d1 - d0)
     # the table entries a lookup of a density in [lo, hi] interpolates, one more each side for rounding
@@ -126,7 +147,7 @@ class VolumeCompositor:
             raise ValueError("volume: the volume integrator needs a volume block")
         if not isinstance(integ, VolumeIntegrator):
             raise ValueError(f"integrator: the volume compositor needs the volume integrator, not {integ.type!r}")
-        self.grid = np.ascontiguousarray(grid if grid is not None else load_volume_grid(vol, assets), np.float32)
+        self.grid = aligned(grid if grid is not None else load_volume_grid(vol, assets), np.float32)
         nz, ny, nx = self.grid.shape
         if self.grid.size >= 2**31:
             raise ValueError(f"volume: {nx}x{ny}x{nz} voxels exceed what the kernel indexes (2^31)")
@@ -135,7 +156,7 @@ class VolumeCompositor:
         self.w2v = world_to_voxel(vol, self.dims).astype(np.float32)
         mf = cl.mem_flags
         ro = mf.READ_ONLY | mf.COPY_HOST_PTR
-        self.grid_buf = cl.Buffer(device.ctx, ro, hostbuf=self.grid)
+        self.grid_buf = read_only_buffer(device.ctx, self.grid)  # over the grid itself: no second copy on a CPU device
         self.table_buf = cl.Buffer(device.ctx, ro, hostbuf=self.table)
         self.occupancy = occupancy(self.grid, vol.density_scale, self.table, d0, d1)
         self.occ_buf = cl.Buffer(device.ctx, ro, hostbuf=np.ascontiguousarray(self.occupancy))

@@ -1,0 +1,151 @@
+"""Peak resident memory of a worker preparing the largest texture and the largest volume grid
+the limits allow, against the device buffers they need.
+
+``python -m bench.asset_memory [--texture-side 8192] [--volume-side 512] [--rounds 1]`` runs each
+case in a fresh process (cases interleaved per round) and prints per case the RSS before the
+preparation (imports, the OpenCL device), the peak RSS (the kernel's VmHWM: exact, not sampled),
+the bytes of the asset's device buffers and the peak's increment over them:
+
+* ``texture``: a scene whose one material is an 8192² sRGB PNG (max_texture_texels, 64 Mi
+  texels, bilinear: its mip pyramid too), prepared as a worker does (`SceneRenderer`) and one
+  16² tile rendered; device bytes: the atlas's texels and level rows;
+* ``volume``: a volume-integrator scene over a 512³ float32 .npy grid (max_volume_voxels), the
+  compositor made (its grid and occupancy uploaded) and one tile rendered; device bytes: the
+  grid's and the occupancy's buffers.
+
+The figures are in docs/benchmarks.md ("Memory").
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+MIB = 2**20
+CASES = ("texture", "volume")
+
+
+def _status_kib(field: str) -> int:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return int(line.split()[1])
+    raise KeyError(field)
+
+
+def zero_png(width: int, height: int) -> bytes:
+    """An 8-bit RGB PNG of zeros: a few hundred KB that decode to width × height texels."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+    z = zlib.compressobj(9)
+    row = b"\0" * (1 + 3 * width)
+    idat = b"".join(z.compress(row) for _ in range(height)) + z.flush()
+    head = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", head) + chunk(b"IDAT", idat) + chunk(b"IEND", b"")
+
+
+def texture_scene(folder: Path, side: int) -> dict:
+    (folder / "big.png").write_bytes(zero_png(side, side))
+    return {
+        "name": "big-texture",
+        "camera": {"eye": [0, 0, 3], "target": [0, 0, 0], "fov": 40},
+        "film": {"width": 16, "height": 16, "tile_size": 16},
+        "integrator": {"type": "path", "spp": 1, "max_depth": 2},
+        "materials": {"tex": {"type": "diffuse", "reflectance": {"type": "image", "file": "big.png"}}},
+        "shapes": [{"type": "rectangle", "material": "tex"}],
+        "lights": [{"type": "environment", "radiance": [1, 1, 1]}],
+    }
+
+
+def volume_scene(folder: Path, side: int) -> dict:
+    grid = np.lib.format.open_memmap(folder / "big.npy", mode="w+", dtype=np.float32, shape=(side, side, side))
+    grid[side // 4 : 3 * side // 4] = 0.5  # a slab: some blocks occupied, some empty
+    grid.flush()
+    del grid
+    return {
+        "name": "big-volume",
+        "camera": {"eye": [0, 0, 4], "target": [0, 0, 0], "fov": 40},
+        "film": {"width": 16, "height": 16, "tile_size": 16},
+        "integrator": {"type": "volume", "spp": 1},
+        "volume": {
+            "file": "big.npy",
+            "bounds": {"min": [-1, -1, -1], "max": [1, 1, 1]},
+            "transfer": {"points": [[0.0, 0, 0, 0, 0], [1.0, 1, 1, 1, 1]]},
+            "step": 0.05,
+        },
+    }
+
+
+def child(case: str, folder: Path, side: int) -> dict:
+    """One case in this (fresh) process: its RSS figures."""
+    from service.scene import validate_scene
+    from service.scene.tiles import tile_grid
+    from worker.assets import AssetSource
+    from worker.device import default_device
+    from worker.render import SceneRenderer
+
+    data = texture_scene(folder, side) if case == "texture" else volume_scene(folder, side)
+    scene = validate_scene(data)
+    device = default_device()
+    base = _status_kib("VmRSS") * 1024
+    renderer = SceneRenderer(scene, AssetSource(base_dir=folder), device)
+    renderer.render_tile(tile_grid(scene.film)[0])
+    if case == "texture":
+        textures = renderer.compiled.textures
+        device_bytes = textures.texels.nbytes + textures.levels.nbytes
+    else:
+        integ = renderer.integrator
+        device_bytes = int(integ.grid_buf.size) + int(integ.occ_buf.size)
+    return {"base": base, "peak": _status_kib("VmHWM") * 1024, "device_bytes": device_bytes}
+
+
+def run_case(case: str, side: int) -> dict:
+    with tempfile.TemporaryDirectory(prefix="clfarm-asset-memory-") as tmp:
+        cmd = [sys.executable, "-m", "bench.asset_memory", "--child", case, "--folder", tmp, "--side", str(side)]
+        env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+        proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=env, check=False)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{case}: {proc.stderr.strip()[-3000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description="peak RSS of the largest texture and volume against their device buffers")
+    ap.add_argument("--texture-side", type=int, default=8192)
+    ap.add_argument("--volume-side", type=int, default=512)
+    ap.add_argument("--rounds", type=int, default=1)
+    ap.add_argument("--only", choices=CASES)
+    ap.add_argument("--child", choices=CASES)
+    ap.add_argument("--folder", type=Path)
+    ap.add_argument("--side", type=int)
+    args = ap.parse_args(argv)
+    if args.child:
+        print(json.dumps(child(args.child, args.folder, args.side)))
+        return
+    cases = [args.only] if args.only else list(CASES)
+    runs: dict[str, list[dict]] = {c: [] for c in cases}
+    for _ in range(args.rounds):
+        for case in cases:
+            runs[case].append(run_case(case, args.texture_side if case == "texture" else args.volume_side))
+    print(f"{'case':<8} {'base MiB':>9} {'peak MiB':>9} {'device MiB':>11} {'(peak-base)/device':>19}")
+    for case, got in runs.items():
+        base = statistics.median(r["base"] for r in got) / MIB
+        peak = statistics.median(r["peak"] for r in got) / MIB
+        dev = got[0]["device_bytes"] / MIB
+        print(f"{case:<8} {base:9.0f} {peak:9.0f} {dev:11.0f} {(peak - base) / dev:19.2f}x")
+
+
+if __name__ == "__main__":
+    main()
