@@ -1649,6 +1649,17 @@ paths:
           default: 0.0
           title: Seconds
         description: trace time on the worker
+      - name: frame_index
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 1000000
+          minimum: 0
+          description: 'a sequence''s frame, by its index in the job (0-based; a still: 0)'
+          default: 0
+          title: Frame Index
+        description: 'a sequence''s frame, by its index in the job (0-based; a still: 0)'
       responses:
         '200':
           description: Successful Response
@@ -1746,6 +1757,17 @@ paths:
           description: photon pass (0-based)
           title: Pass Index
         description: photon pass (0-based)
+      - name: frame_index
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 1000000
+          minimum: 0
+          description: 'a sequence''s frame, by its index in the job (0-based; a still: 0)'
+          default: 0
+          title: Frame Index
+        description: 'a sequence''s frame, by its index in the job (0-based; a still: 0)'
       responses:
         '200':
           description: Successful Response
@@ -2890,7 +2912,8 @@ components:
             type: array
           - type: 'null'
           title: Photon Tasks
-          description: 'photon jobs: passes x photon_tasks tasks, pass-major (task = pass * photon_tasks + chunk)'
+          description: 'photon jobs: frames x passes x photon_tasks tasks, frame- then pass-major (task = (frame_index * passes
+            + pass) * photon_tasks + chunk; a still''s frame_index is 0)'
         frames:
           type: integer
           title: Frames
@@ -3023,7 +3046,8 @@ components:
         index:
           type: integer
           title: Index
-          description: 'tiles: row-major over the film window; photon tasks: pass * photon_tasks + chunk'
+          description: 'tiles: row-major over the film window (a sequence''s: frame-major); photon tasks: (frame_index * passes
+            + pass) * photon_tasks + chunk'
         state:
           $ref: '#/components/schemas/TileState'
           description: waiting, queued, rendering, done; failed or cancelled with its job
@@ -3084,6 +3108,11 @@ components:
           type: integer
           title: Chunk
           description: its chunk of the pass's photons (0-based, below photon_tasks)
+        frame_index:
+          type: integer
+          title: Frame Index
+          description: 'a sequence''s frame it traces, by index in the job (0-based; a still: 0)'
+          default: 0
       type: object
       required:
       - index
@@ -3091,7 +3120,9 @@ components:
       - pass_index
       - chunk
       title: PhotonTaskInfo
-      description: 'A photon task: photons [first, first + count) of pass ``pass_index``, the ``chunk``-th of the pass.'
+      description: 'A photon task: photons [first, first + count) of pass ``pass_index``, the ``chunk``-th of the pass
+
+        (of the frame ``frame_index`` of a sequence).'
     ProblemDetails:
       properties:
         type:
@@ -3257,7 +3288,8 @@ components:
         index:
           type: integer
           title: Index
-          description: 'tiles: row-major over the film window; photon tasks: pass * photon_tasks + chunk'
+          description: 'tiles: row-major over the film window (a sequence''s: frame-major); photon tasks: (frame_index * passes
+            + pass) * photon_tasks + chunk'
         state:
           $ref: '#/components/schemas/TileState'
           description: waiting, queued, rendering, done; failed or cancelled with its job

@@ -67,7 +67,10 @@ class JobStage(str, Enum):
 
 
 class TileInfo(BaseModel):
-    index: int = Field(description="tiles: row-major over the film window; photon tasks: pass * photon_tasks + chunk")
+    index: int = Field(
+        description="tiles: row-major over the film window (a sequence's: frame-major); "
+        "photon tasks: (frame_index * passes + pass) * photon_tasks + chunk"
+    )
     state: TileState = Field(description="waiting, queued, rendering, done; failed or cancelled with its job")
     attempts: int = Field(default=0, description="claims by workers so far (a retry or a takeover claims again)")
     worker: str | None = Field(default=None, description="id of the worker that holds it or finished it")
@@ -87,10 +90,12 @@ class TileInfo(BaseModel):
 
 
 class PhotonTaskInfo(TileInfo):
-    """A photon task: photons [first, first + count) of pass ``pass_index``, the ``chunk``-th of the pass."""
+    """A photon task: photons [first, first + count) of pass ``pass_index``, the ``chunk``-th of the pass
+    (of the frame ``frame_index`` of a sequence)."""
 
     pass_index: int = Field(description="the progressive pass it belongs to (0-based)")
     chunk: int = Field(description="its chunk of the pass's photons (0-based, below photon_tasks)")
+    frame_index: int = Field(default=0, description="a sequence's frame it traces, by index in the job (0-based; a still: 0)")
 
 
 class TileCounts(BaseModel):
@@ -158,7 +163,9 @@ class Job(BaseModel):
         default=None, description="the tiles_from of the next page of tiles; null when this page reaches the last tile (or has none)"
     )
     photon_tasks: list[PhotonTaskInfo] | None = Field(
-        default=None, description="photon jobs: passes x photon_tasks tasks, pass-major (task = pass * photon_tasks + chunk)"
+        default=None,
+        description="photon jobs: frames x passes x photon_tasks tasks, frame- then pass-major "
+        "(task = (frame_index * passes + pass) * photon_tasks + chunk; a still's frame_index is 0)",
     )
     frames: int = Field(
         default=1, description="frames the job renders (1: a still); tile task n is tile n % frame_tiles of frame index n // frame_tiles"

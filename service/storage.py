@@ -7,6 +7,7 @@ Layout under the root::
     jobs/<id>/tiles/<n>.exr       tile results (the name is the task: job + tile)
     jobs/<id>/photons/<p>-<c>.npy photon task results (job + pass + chunk)
     jobs/<id>/photons/<p>.npy     pass p's photon map: its chunks concatenated, written once
+    jobs/<id>/photons/f<i>-<p>[-<c>].npy  the same of frame index i > 0 of a sequence
     jobs/<id>/image.exr           the final frame
     jobs/<id>/preview.png         the tone-mapped preview
     jobs/<id>/frames/<k>.exr|png  a sequence's frame k (scene frame number) and its preview
@@ -147,19 +148,24 @@ class Storage:
                 f.write(data)
             return check(tmp)
 
-    def photon_chunk_path(self, job_id: str, pass_index: int, chunk: int) -> Path:
-        return self.job_dir(job_id) / "photons" / f"{int(pass_index)}-{int(chunk)}.npy"
+    @staticmethod
+    def _photon_name(pass_index: int, frame_index: int) -> str:
+        """A pass's file name stem: ``<p>``, a sequence's later frames' ``f<i>-<p>`` (frame index i > 0)."""
+        return f"f{int(frame_index)}-{int(pass_index)}" if frame_index else f"{int(pass_index)}"
 
-    def put_photon_chunk(self, job_id: str, pass_index: int, chunk: int, data: bytes) -> None:
+    def photon_chunk_path(self, job_id: str, pass_index: int, chunk: int, frame_index: int = 0) -> Path:
+        return self.job_dir(job_id) / "photons" / f"{self._photon_name(pass_index, frame_index)}-{int(chunk)}.npy"
+
+    def put_photon_chunk(self, job_id: str, pass_index: int, chunk: int, data: bytes, frame_index: int = 0) -> None:
         # Durable (unlike tiles): the gather of every tile depends on it, and the
         # farm cannot yet send a lost photon task back to the queue.
-        write_atomic(self.photon_chunk_path(job_id, pass_index, chunk), data)
+        write_atomic(self.photon_chunk_path(job_id, pass_index, chunk, frame_index), data)
 
-    def photon_pass_path(self, job_id: str, pass_index: int) -> Path:
-        return self.job_dir(job_id) / "photons" / f"{int(pass_index)}.npy"
+    def photon_pass_path(self, job_id: str, pass_index: int, frame_index: int = 0) -> Path:
+        return self.job_dir(job_id) / "photons" / f"{self._photon_name(pass_index, frame_index)}.npy"
 
-    def put_photon_pass(self, job_id: str, pass_index: int, data: bytes) -> None:
-        write_atomic(self.photon_pass_path(job_id, pass_index), data)
+    def put_photon_pass(self, job_id: str, pass_index: int, data: bytes, frame_index: int = 0) -> None:
+        write_atomic(self.photon_pass_path(job_id, pass_index, frame_index), data)
 
     def image_path(self, job_id: str) -> Path:
         return self.job_dir(job_id) / "image.exr"

@@ -119,7 +119,7 @@ class Submission:
             fields["require_tags"] = ",".join(require_tags)  # only workers with all of them claim its tasks
         frames = scene.animation.frames() if scene.animation is not None else range(1, 2)
         fields.update(sequence_fields(frames, len(tiles)))
-        stages, n_photon = stages_of(scene, len(tiles) * len(frames), fields)
+        stages, n_photon = stages_of(scene, len(tiles) * len(frames), fields, len(frames))
         with self._owner_lock:
             self._check_queued_limit(owner)
             jid, created = self.queue.submit(job_id, priority=priority, stages=stages, fields=fields, client_token=client_token)
@@ -172,16 +172,7 @@ class Submission:
         anim = scene.animation
         if anim is None or anim.is_still():
             return scene
-        if anim.frame_count() > 1:
-            if scene.integrator.type == "photon":
-                raise Refused(
-                    422,
-                    "the scene is invalid",
-                    [
-                        f"animation: a sequence ({anim.frame_count()} frames) of a photon-mapping scene is not rendered by the farm "
-                        "yet (its photon passes are per job); submit its frames one by one (`clfarm submit --frames K`)"
-                    ],
-                )
+        if anim.frame_count() > 1:  # (a photon-mapping sequence traces every frame's passes: `stages_of`)
             return scene
         try:
             return scene_at(scene, anim.start, self.settings.limits)
@@ -230,12 +221,15 @@ class Submission:
             )
 
 
-def stages_of(scene: Scene, n_tiles: int, fields: dict) -> tuple[list[Stage], int]:
-    """The job's task kinds: a photon job's gather tiles wait on its passes x photon_tasks photon tasks."""
+def stages_of(scene: Scene, n_tiles: int, fields: dict, n_frames: int = 1) -> tuple[list[Stage], int]:
+    """The job's task kinds: a photon job's gather tiles wait on its frames x passes x photon_tasks photon
+    tasks (each frame's passes are maps of their own: service/protocol/photons.py numbers them). Every
+    gather tile waits on every photon task (the queue's dependencies are per kind): a sequence's first
+    frame gathers once the last frame's photons are traced."""
     integ = scene.integrator
     if integ.type != "photon":
         return [Stage("tile", n_tiles, JobStage.tiles.value)], 0
-    n_photon = integ.passes * integ.photon_tasks
+    n_photon = n_frames * integ.passes * integ.photon_tasks
     fields["photon_chunks"] = integ.photon_tasks
     fields["photon_passes"] = integ.passes
     return [

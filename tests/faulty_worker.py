@@ -16,7 +16,7 @@ ones that misbehave as the environment says:
   stop) before its real render: a test opens the gate once what it waits for has happened;
 * ``FAULTY_UPLOAD_SLEEP``: seconds every tile upload (or batch of tiles) waits after the API answered,
   before the worker hears it (the window in which a renew meets a finished task);
-* ``FAULTY_PHOTONS``: photon tasks (pass * photon_tasks + chunk) that raise;
+* ``FAULTY_PHOTONS``: photon tasks (pass * photon_tasks + chunk: a still's numbers) that raise;
 * ``FAULTY_PHOTON_SLEEP``: seconds every photon task sleeps before tracing.
 """
 

@@ -300,8 +300,8 @@ def test_an_animated_scene_with_a_bad_track_is_a_422_over_http(api_farm):  # noq
 
 def test_the_farm_renders_an_animations_one_frame_as_a_still_and_a_sequence_as_frames(api_farm):  # noqa: F811
     """A one-frame animation is a still job (the stored scene is frame 3's still, tracks applied);
-    a sequence is a job of frames x tiles (tests/test_farm_frames.py renders them), except a
-    photon-mapping one, a 422 naming `animation`."""
+    a sequence is a job of frames x tiles (tests/test_farm_frames.py renders them); a photon-mapping
+    one also has every frame's photon tasks (tests/test_farm_photon_frames.py renders them)."""
     import httpx
 
     one = animated()
@@ -318,8 +318,10 @@ def test_the_farm_renders_an_animations_one_frame_as_a_still_and_a_sequence_as_f
         photon = animated()
         photon["integrator"] = {"type": "photon", "spp": 4, "seed": 7}
         r = http.post("/v1/jobs", json=photon)
-        assert r.status_code == 422, r.text
-        assert any(m.startswith("animation: a sequence (5 frames) of a photon-mapping scene") for m in r.json()["errors"])
+        assert r.status_code == 201, r.text
+        integ = validate_scene(photon).integrator
+        assert r.json()["tiles"] == 5 * 4 and r.json()["photon_tasks"] == 5 * integ.passes * integ.photon_tasks, r.json()
+        http.post(f"/v1/jobs/{r.json()['id']}/cancel")  # (no worker renders this farm's jobs)
 
 
 def test_the_flythrough_example_is_valid_and_moves_the_camera():

@@ -173,18 +173,32 @@ class ApiClient:
                     log.warning("the asset cache %s cannot be written (%s); assets are fetched, not kept", self.asset_cache, e)
         return data
 
-    def photon_pass(self, job_id: str, pass_index: int, keep_trying: Callable[[], bool]) -> bytes:
-        """One pass's photon map (.npy bytes): every photon task of the pass, in chunk order."""
-        return self._call("GET", f"/v1/jobs/{job_id}/photons/{pass_index}.npy", keep_trying).content
+    def photon_pass(self, job_id: str, pass_index: int, keep_trying: Callable[[], bool], frame_index: int = 0) -> bytes:
+        """One pass's photon map (.npy bytes): every photon task of the pass, in chunk order (of a
+        sequence's frame ``frame_index``: its index in the job)."""
+        params = {"frame_index": frame_index} if frame_index else None
+        return self._call("GET", f"/v1/jobs/{job_id}/photons/{pass_index}.npy", keep_trying, params=params).content
 
     def upload_photons(
-        self, job_id: str, pass_index: int, chunk: int, fence: str, worker: str, npy: bytes, seconds: float, keep_trying: Callable[[], bool]
+        self,
+        job_id: str,
+        pass_index: int,
+        chunk: int,
+        fence: str,
+        worker: str,
+        npy: bytes,
+        seconds: float,
+        keep_trying: Callable[[], bool],
+        frame_index: int = 0,
     ) -> dict:
+        params: dict = {"fence": fence, "worker": worker, "seconds": round(max(0.0, seconds), 6)}
+        if frame_index:
+            params["frame_index"] = frame_index
         resp = self._call(
             "PUT",
             f"/v1/jobs/{job_id}/photons/{pass_index}/{chunk}.npy",
             keep_trying,
-            params={"fence": fence, "worker": worker, "seconds": round(max(0.0, seconds), 6)},
+            params=params,
             content=npy,
             headers={"content-type": "application/octet-stream"},
         )

@@ -38,7 +38,10 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from typing import TYPE_CHECKING
+
+import numpy as np
 
 from service.scene import Scene, tile_grid
 from service.scene.limits import Limits
@@ -126,11 +129,14 @@ class FrameRenderers:
         limits: Limits,
         keep: int = 2,
         reuse_scene: bool = True,
+        photon_source_of: Callable[[int], Callable[[int], np.ndarray]] | None = None,
         **renderer_options,
     ):
         """``renderer_options``: more of SceneRenderer's keywords for every frame (the farm's
         prepared-BVH store, the preparation reports). ``reuse_scene``: a camera-only frame takes the
-        previous frame's renderer (`camera_only`); False prepares every frame (a fresh reference)."""
+        previous frame's renderer (`camera_only`); False prepares every frame (a fresh reference).
+        ``photon_source_of(frame index)``: a photon-mapping sequence's frame's ``photon_source`` (its
+        passes' maps, fetched from the farm: each frame has its own); None: each frame traces its own."""
         if scene.animation is None:
             raise ValueError("a sequence needs an animation block")
         self.job_id = job_id
@@ -143,12 +149,23 @@ class FrameRenderers:
         self.frames = list(scene.animation.frames())
         self._renderers: SceneCache[SceneRenderer] = SceneCache(keep)
         self.renderer_options = renderer_options
+        self.photon_source_of = photon_source_of
         self.reuse_scene = reuse_scene
         self._last: SceneRenderer | None = None  # the frame prepared last (a camera-only frame's source)
         self.scene_reuses = 0  # frames that reused the previous frame's resident scene (camera only, or its buffers updated)
         self.scene_updates = 0  # of those, the frames whose scene buffers were updated (materials, lights)
         self.frames_prepared = 0  # frames prepared in full (a SceneRenderer: compile, BVH lookup or build, every upload)
         self.prepare_seconds = 0.0  # every frame's preparation, summed (reused or not)
+
+    def photon_frame_of(self, task_index: int) -> int:
+        """The scene frame number whose photons photon task ``task_index`` traces (service/protocol/photons.py)."""
+        from service.protocol.photons import photon_task_of
+
+        integ = self.scene.integrator
+        i = photon_task_of(task_index, integ.passes, integ.photon_tasks)[0]  # type: ignore[union-attr]
+        if i >= len(self.frames):
+            raise ValueError(f"photon task {task_index}: the job has {len(self.frames)} frames")
+        return self.frames[i]
 
     def frame_of(self, task_index: int) -> tuple[int, int]:
         """(scene frame number, tile index within the frame) of tile task ``task_index``."""
@@ -178,7 +195,10 @@ class FrameRenderers:
             if r is not None:
                 self.scene_reuses += 1
             else:
-                r = SceneRenderer(scene, self.assets, self.device, geometry_cache=self.geometry, **self.renderer_options)
+                options = dict(self.renderer_options)
+                if self.photon_source_of is not None and scene.integrator.type == "photon":
+                    options["photon_source"] = self.photon_source_of(self.frames.index(frame))
+                r = SceneRenderer(scene, self.assets, self.device, geometry_cache=self.geometry, **options)
                 self.frames_prepared += 1
                 outcome = bvh_outcome(r)
             self._last = r

@@ -567,8 +567,19 @@ class Worker:
         share = _ApiBvhShare(self.api, keep_trying, self.settings.max_prepared_bytes) if self.settings.share_prepared else None
         if is_sequence(scene):  # each frame's renderer is made when its first tile comes
             assert self.device is not None
+            photon_source_of = None
+            if scene.integrator.type == "photon":  # each frame's maps, fetched by frame index
+                photon_source_of = lambda i: lambda p: self._photon_pass(job_id, p, i)  # noqa: E731
             frames = FrameRenderers(
-                job_id, scene, assets, self.device, self.geometry, self.settings.limits, bvh_share=share, bvh_stats=self.bvh_stats
+                job_id,
+                scene,
+                assets,
+                self.device,
+                self.geometry,
+                self.settings.limits,
+                photon_source_of=photon_source_of,
+                bvh_share=share,
+                bvh_stats=self.bvh_stats,
             )
             return frames, frames.grid
         photon_source = (lambda p: self._photon_pass(job_id, p)) if scene.integrator.type == "photon" else None
@@ -604,8 +615,9 @@ class Worker:
         except redis.RedisError as e:
             log.debug("could not count a preparation of job %s (%s)", job_id, e)
 
-    def _photon_pass(self, job_id: str, pass_index: int):
-        """A pass's photon map, fetched from the API (the renderer loads it once per job)."""
+    def _photon_pass(self, job_id: str, pass_index: int, frame_index: int = 0):
+        """A pass's photon map (of a sequence's frame ``frame_index``), fetched from the API (the
+        renderer loads it once per job, or per frame)."""
         from .photon_map import photons_from_bytes
 
         cur = self.current
@@ -618,8 +630,9 @@ class Worker:
                 or cur.lost.is_set()
                 or cur.timed_out.is_set()
             )
-        photons = photons_from_bytes(self.api.photon_pass(job_id, pass_index, keep_trying))
-        log.info("job %s: photon map of pass %d fetched (%d photons)", job_id, pass_index, len(photons))
+        photons = photons_from_bytes(self.api.photon_pass(job_id, pass_index, keep_trying, frame_index))
+        of = f" of frame index {frame_index}" if frame_index else ""
+        log.info("job %s: photon map of pass %d%s fetched (%d photons)", job_id, pass_index, of, len(photons))
         return photons
 
     def _run_task(self, task: Task, cur: _InFlight | None = None) -> None:
@@ -805,8 +818,8 @@ class Worker:
         log.info("worker %s: fresh device context after a hung render (%d so far)", self.id, self.hung_recoveries)
 
     def _frame_renderer(self, frames: FrameRenderers, task: Task):
-        """The renderer of the frame a sequence's tile task belongs to (its BVH counted when built)."""
-        frame, _ = frames.frame_of(task.tile)
+        """The renderer of the frame a sequence's tile or photon task belongs to (its BVH counted when built)."""
+        frame = frames.photon_frame_of(task.tile) if task.kind == "photon" else frames.frame_of(task.tile)[0]
         before, refits, reuses = self.geometry.builds, self.geometry.refits, frames.scene_reuses
         prepared, seconds = frames.frames_prepared, frames.prepare_seconds
         renderer = frames.renderer(frame)
@@ -835,19 +848,22 @@ class Worker:
         return send, result.seconds, exr
 
     def _trace_photons(self, renderer, task: Task, should_stop):
+        from service.protocol.photons import photon_task_of
+
         from .photon_map import photons_to_bytes
         from .render import RenderCancelled
 
         if should_stop():
             raise RenderCancelled(f"{task.name} stopped before tracing")
-        pass_index, chunk = divmod(task.tile, renderer.scene.integrator.photon_tasks)
+        integ = renderer.scene.integrator
+        frame_index, pass_index, chunk = photon_task_of(task.tile, integ.passes, integ.photon_tasks)  # (a still's frame index: 0)
         t0 = time.perf_counter()
         photons = renderer.trace_photons(pass_index, chunk)
         seconds = time.perf_counter() - t0
 
         def send(keep_trying):
             npy = photons_to_bytes(photons)
-            return self.api.upload_photons(task.job, pass_index, chunk, task.fence, self.id, npy, seconds, keep_trying)
+            return self.api.upload_photons(task.job, pass_index, chunk, task.fence, self.id, npy, seconds, keep_trying, frame_index)
 
         return send, seconds, None
 

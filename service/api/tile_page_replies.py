@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..jobs import Job, PhotonTaskInfo
-from ..protocol.records import task_fields
+from ..jobs import Job
+from ..protocol.records import photon_passes, photon_task_info, task_fields
 from ..protocol.tile_pages import tile_page
 
 TILES_PAGE_MAX = 10_000  # ~1.5 MB of JSON, ~0.3 s: a 4K still (8160 tiles of 32) in one page
@@ -26,8 +26,8 @@ def add_tile_page(queue: Any, job: Job, start: int, limit: int) -> None:
     job.tiles_next = end if end < total else None
     if job.photon_counts is not None:
         jk = f"{queue.prefix}:job:{job.id}"
-        chunks = max(1, int(queue.r.hget(jk, "photon_chunks") or 1))
+        names = ("photon_chunks", "photon_passes", "frames")
+        h = dict(zip(names, queue.r.hmget(jk, *names), strict=True))
+        chunks, passes = max(1, int(h["photon_chunks"] or 1)), photon_passes(h, job.photon_counts.total)
         photons = queue.r.hgetall(jk + ":photons")
-        job.photon_tasks = [
-            PhotonTaskInfo(pass_index=n // chunks, chunk=n % chunks, **task_fields(photons, n)) for n in range(job.photon_counts.total)
-        ]
+        job.photon_tasks = [photon_task_info(n, passes, chunks, task_fields(photons, n)) for n in range(job.photon_counts.total)]

@@ -10,7 +10,7 @@ Keys (prefix ``p``, default ``clfarm``)::
                                t:N ticket, w:N worker, e:N error, fw:N the worker all its
                                failures were on ("*": two or more), ts:N/te:N times,
                                sec:N seconds, p:N progress, x:N/xs:N entry id/stream
-    p:job:<id>:photons         HASH the same per photon task N (pass * photon_chunks + chunk)
+    p:job:<id>:photons         HASH the same per photon task N ((frame index * passes + pass) * photon_chunks + chunk)
     p:job:<id>:events          STREAM of job events (SSE)
     p:job:<id>:log             LIST of worker log lines (failures)
     p:job:<id>:tasklogs        HASH <kind>:<n>:<attempt> → JSON log of a failed task attempt (tile_logs)

@@ -10,6 +10,13 @@ A photon is (position, octahedral surface normal, incoming direction, power), 40
 finite values and at most ``count × max_depth`` entries (a photon is stored at
 most once per bounce). `concat_photon_lists` joins the chunks of a pass in
 chunk order, which is exactly how the in-process render builds a pass.
+
+A photon job of F frames (an animation's sequence: F > 1) has F × passes × photon_tasks
+photon tasks, frame-major: task ``n`` is chunk ``c`` of pass ``p`` of frame index ``i`` with
+``n = (i × passes + p) × photon_tasks + c`` (`photon_task_index`, `photon_task_of`); a still
+is frame index 0, so its task numbers are the ``pass × photon_tasks + chunk`` they always were.
+Each frame's pass is a photon map of its own (the frame's lights, shapes and seed), stored
+and served under (frame index, pass).
 """
 
 from __future__ import annotations
@@ -23,6 +30,18 @@ PHOTON_DTYPE = np.dtype([("pos", np.float32, 3), ("normal", np.uint32), ("dir", 
 
 # Slack for the .npy header (a few hundred bytes in practice).
 NPY_HEADER_BYTES = 4096
+
+
+def photon_task_index(frame_index: int, pass_index: int, chunk: int, passes: int, chunks: int) -> int:
+    """The photon task number of chunk ``chunk`` of pass ``pass_index`` of frame index ``frame_index``."""
+    return (frame_index * passes + pass_index) * chunks + chunk
+
+
+def photon_task_of(task: int, passes: int, chunks: int) -> tuple[int, int, int]:
+    """(frame index, pass, chunk) of photon task ``task`` (`photon_task_index` undone)."""
+    frame_pass, chunk = divmod(task, chunks)
+    frame_index, pass_index = divmod(frame_pass, passes)
+    return frame_index, pass_index, chunk
 
 
 class PhotonUploadError(ValueError):

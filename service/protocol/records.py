@@ -14,6 +14,7 @@ from typing import Any, cast
 
 from ..jobs import Job, JobStage, JobState, PhotonTaskInfo, TileCounts, TileInfo, TileState, WorkerInfo, WorkerState
 from ..users import owner_name
+from .photons import photon_task_of
 
 
 def ms_to_s(v: Any) -> float | None:
@@ -56,6 +57,20 @@ def task_progress(prog: str | None) -> tuple[float | None, str | None]:
     return frac, (f"preparing:{step_name}" if preparing else "sampling")
 
 
+def photon_passes(h: dict, n_photon: int) -> int:
+    """A photon job's passes per frame: its ``photon_passes`` field, else (a job hash written without
+    it) its photon tasks over its chunks and frames."""
+    if h.get("photon_passes"):
+        return max(1, int(h["photon_passes"]))
+    return max(1, n_photon // (max(1, int(h.get("photon_chunks") or 1)) * max(1, int(h.get("frames") or 1))))
+
+
+def photon_task_info(n: int, passes: int, chunks: int, fields: dict) -> PhotonTaskInfo:
+    """Photon task ``n`` (frame index, pass and chunk: `photon_task_of`) with its task fields."""
+    frame_index, pass_index, chunk = photon_task_of(n, passes, chunks)
+    return PhotonTaskInfo(pass_index=pass_index, chunk=chunk, frame_index=frame_index, **fields)
+
+
 def job_from(h: dict, log: list[str], blocklist: list[str], tiles_hash: dict | None, photons_hash: dict | None = None) -> Job:
     """A job from its hash; its tiles and photon tasks too where their hashes are given."""
     total = int(h.get("tiles", 0))
@@ -69,7 +84,8 @@ def job_from(h: dict, log: list[str], blocklist: list[str], tiles_hash: dict | N
         tiles = [TileInfo(**task_fields(tiles_hash, n)) for n in range(total)]
     if photons_hash is not None and n_photon:
         chunks = max(1, int(h.get("photon_chunks", 1)))
-        photon_tasks = [PhotonTaskInfo(pass_index=n // chunks, chunk=n % chunks, **task_fields(photons_hash, n)) for n in range(n_photon)]
+        passes = photon_passes(h, n_photon)
+        photon_tasks = [photon_task_info(n, passes, chunks, task_fields(photons_hash, n)) for n in range(n_photon)]
     rs = h.get("render_seconds")
     return Job(
         id=h["id"],

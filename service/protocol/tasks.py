@@ -42,7 +42,7 @@ class Task:
     """A claimed task: what a worker renders and the fence token it reports back with.
 
     ``kind`` is ``tile`` (``tile`` is the tile index) or ``photon`` (``tile`` is the
-    photon task's index, pass * photon_tasks + chunk).
+    photon task's index, (frame index * passes + pass) * photon_tasks + chunk: service/protocol/photons.py).
     """
 
     job: str

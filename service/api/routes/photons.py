@@ -17,6 +17,12 @@ is built on the first request after the pass's tasks are all done and
 stored once per job (atomically; two first requests write the same bytes);
 409 before then. Gather workers fetch it once per job and keep it with the
 job's scene.
+
+A sequence (an animation of several frames) traces every frame's passes: both
+routes take ``frame_index`` (0-based index of the frame in the job, default 0, a
+still's only frame), the photon task of (frame, pass, chunk) being
+`photon_task_index`'s, and each frame's pass is a map of its own. A frame's
+gather tiles fetch their frame's maps (worker/frame_renderers.py).
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ from fastapi.responses import FileResponse
 from starlette.concurrency import run_in_threadpool
 
 from ...jobs import TileState
-from ...protocol.photons import PhotonUploadError, check_photon_upload, concat_photon_lists, max_upload_bytes
+from ...protocol.photons import PhotonUploadError, check_photon_upload, concat_photon_lists, max_upload_bytes, photon_task_index
 from ...users import User
 from ..deps import ApiError, Farm, check_job_owner, current_user, error_responses, get_farm, require_reader, require_worker
 from ..http_caching import IMMUTABLE
@@ -40,18 +46,23 @@ router = APIRouter(prefix="/v1/jobs", tags=["photons"])
 
 PassPath = Path(..., ge=0, le=1023, description="photon pass (0-based)")
 ChunkPath = Path(..., ge=0, le=4095, description="photon task of the pass (0-based chunk)")
+FrameQuery = Query(default=0, ge=0, le=1_000_000, description="a sequence's frame, by its index in the job (0-based; a still: 0)")
 NPY = {"content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}}
 
 _build_lock = threading.Lock()  # one concatenation at a time per API process (a second request waits, then finds it)
 
 
-def _photon_integrator(farm: Farm, job_id: str):
+def _photon_integrator(farm: Farm, job_id: str, frame_index: int = 0):
+    """The job's photon integrator, its frame ``frame_index`` checked (404 naming it past the job's frames)."""
     scene = farm.assembler.scene(job_id)
     if scene is None:
         raise ApiError(404, f"job {job_id} not found")
     integ = scene.integrator
     if integ.type != "photon":
         raise ApiError(404, f"job {job_id} has no photon map (integrator {integ.type})")
+    n_frames = scene.animation.frame_count() if scene.animation is not None and scene.animation.frame_count() > 1 else 1
+    if frame_index >= n_frames:
+        raise ApiError(404, f"frame_index: job {job_id} has {n_frames} frame{'s' if n_frames > 1 else ''} (0..{n_frames - 1})")
     return integ
 
 
@@ -77,20 +88,22 @@ async def put_photons(
     fence: str = fence_query(),
     worker: str = Query(..., min_length=1, max_length=200, description="the uploading worker's id"),
     seconds: float = Query(default=0.0, ge=0.0, le=1e7, description="trace time on the worker"),
+    frame_index: int = FrameQuery,
     farm: Farm = Depends(get_farm),
 ) -> UploadOutcome:
-    integ = await run_in_threadpool(_photon_integrator, farm, job_id)
+    integ = await run_in_threadpool(_photon_integrator, farm, job_id, frame_index)
     _check_pass(integ, job_id, pass_index, chunk)
     count = integ.chunks()[chunk][1]
     limit = min(farm.settings.max_upload_bytes, max_upload_bytes(count, integ.max_depth))
     body = await read_body(request, limit, "photon list", f" for a task of {count} photons")
-    return await run_in_threadpool(_store, farm, integ, job_id, pass_index, chunk, fence, worker, seconds, body)
+    return await run_in_threadpool(_store, farm, integ, job_id, (frame_index, pass_index, chunk), fence, worker, seconds, body)
 
 
 def _store(
-    farm: Farm, integ, job_id: str, pass_index: int, chunk: int, fence: str, worker: str, seconds: float, data: bytes
+    farm: Farm, integ, job_id: str, where: tuple[int, int, int], fence: str, worker: str, seconds: float, data: bytes
 ) -> UploadOutcome:
-    task = pass_index * integ.photon_tasks + chunk
+    frame_index, pass_index, chunk = where
+    task = photon_task_index(frame_index, pass_index, chunk, integ.passes, integ.photon_tasks)
     if not fence_is_current(farm, job_id, task, fence, worker, "photon", f"photon task {task}"):
         return UploadOutcome(status="duplicate", done=0, total=0)
     try:
@@ -99,7 +112,7 @@ def _store(
         raise ApiError(422, f"body: {e}") from None
     # As for tiles: written before the fence is re-checked atomically; a stale writer
     # can only replace the file with identical bytes (photons are keyed by seed, pass, index).
-    farm.storage.put_photon_chunk(job_id, pass_index, chunk, data)
+    farm.storage.put_photon_chunk(job_id, pass_index, chunk, data, frame_index)
     status, done, total = farm.queue.complete(job_id, task, fence, worker, seconds, kind="photon")
     if status == "stale":
         raise ApiError(409, f"fence: {fence} is stale (photon task {task} was taken over)")
@@ -116,32 +129,39 @@ def _store(
     dependencies=[Depends(require_reader)],
     responses={200: NPY, **error_responses(401, 403, 404, 409, 422, 503)},
 )
-def get_photon_pass(job_id: str = JobPath, pass_index: int = PassPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)):
+def get_photon_pass(
+    job_id: str = JobPath,
+    pass_index: int = PassPath,
+    frame_index: int = FrameQuery,
+    farm: Farm = Depends(get_farm),
+    user: User = Depends(current_user),
+):
     check_job_owner(farm, user, job_id, as_worker=True)  # workers: any job's photons; a client: its own
     _job_or_404(farm, job_id, tiles=False)
-    integ = _photon_integrator(farm, job_id)
+    integ = _photon_integrator(farm, job_id, frame_index)
     _check_pass(integ, job_id, pass_index)
-    path = farm.storage.photon_pass_path(job_id, pass_index)
+    path = farm.storage.photon_pass_path(job_id, pass_index, frame_index)
     if not path.is_file():
-        _build_pass(farm, integ, job_id, pass_index)
-    return FileResponse(
-        path, media_type="application/octet-stream", filename=f"{job_id}-photons-{pass_index}.npy", headers={"Cache-Control": IMMUTABLE}
-    )
+        _build_pass(farm, integ, job_id, pass_index, frame_index)
+    name = f"{job_id}-photons-{pass_index}.npy" if not frame_index else f"{job_id}-photons-f{frame_index}-{pass_index}.npy"
+    return FileResponse(path, media_type="application/octet-stream", filename=name, headers={"Cache-Control": IMMUTABLE})
 
 
-def _build_pass(farm: Farm, integ, job_id: str, pass_index: int) -> None:
+def _build_pass(farm: Farm, integ, job_id: str, pass_index: int, frame_index: int) -> None:
     n = integ.photon_tasks
-    states = farm.queue.task_states(job_id, "photon", list(range(pass_index * n, (pass_index + 1) * n)))
+    first = photon_task_index(frame_index, pass_index, 0, integ.passes, n)
+    states = farm.queue.task_states(job_id, "photon", list(range(first, first + n)))
     done = sum(s == TileState.done.value for s in states)
+    of = f"photon pass {pass_index} of job {job_id}" + (f" (frame index {frame_index})" if frame_index else "")
     if done < n:
-        raise ApiError(409, f"photon pass {pass_index} of job {job_id} is not done yet ({done} of {n} photon tasks done)")
+        raise ApiError(409, f"{of} is not done yet ({done} of {n} photon tasks done)")
     with _build_lock:
-        if farm.storage.photon_pass_path(job_id, pass_index).is_file():
+        if farm.storage.photon_pass_path(job_id, pass_index, frame_index).is_file():
             return
         chunks = []
         for c in range(n):
             try:
-                chunks.append(farm.storage.photon_chunk_path(job_id, pass_index, c).read_bytes())
+                chunks.append(farm.storage.photon_chunk_path(job_id, pass_index, c, frame_index).read_bytes())
             except OSError:
-                raise ApiError(409, f"photon pass {pass_index} of job {job_id}: the result of chunk {c} is missing from storage") from None
-        farm.storage.put_photon_pass(job_id, pass_index, concat_photon_lists(chunks))
+                raise ApiError(409, f"{of}: the result of chunk {c} is missing from storage") from None
+        farm.storage.put_photon_pass(job_id, pass_index, concat_photon_lists(chunks), frame_index)

@@ -1,0 +1,111 @@
+"""A sequence of a photon-mapping scene on the farm: every frame traces its own photon passes (photon
+task (frame index × passes + pass) × photon_tasks + chunk: service/protocol/photons.py), each frame's
+gather tiles gather from that frame's maps, and each frame is assembled with its own. A point light
+that moves between the two frames makes the frames differ; each equals the in-process render of that
+frame alone (`scene_at`: its lights, its seed). A worker killed with -9 mid photon task loses nothing."""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import numpy as np
+import pytest
+from farm_fixtures import assert_same_image, exr_channels, farm_factory, shared_farm, tiny_scene  # noqa: F401
+from test_farm_photon import FAULTY_ENV, wait_photon_task
+
+from service.protocol.photons import PHOTON_DTYPE, photons_from_bytes
+from service.scene import validate_scene
+from service.scene.timeline import scene_at
+from worker.render import SceneRenderer, render_frame
+
+
+def moving_light_photon_sequence() -> dict:
+    """24x24 (4 tiles of 16 a frame), frames 1-2, 1 pass of 2 photon tasks, a point light sliding across."""
+    d = tiny_scene(width=24, height=24, tile=16, name="photon-frames")
+    d["integrator"] = {
+        "type": "photon",
+        "spp": 2,
+        "photons": 3000,
+        "photon_tasks": 2,
+        "passes": 1,
+        "max_depth": 3,
+        "radius": 0.2,
+        "seed": 5,
+        "direct_lighting": "photons",
+    }
+    d["lights"].append({"type": "point", "position": [-1.2, 1.8, 1.0], "intensity": [6.0, 5.0, 4.0]})
+    track = {"target": "lights[1].position", "keys": [{"frame": 1, "value": [-1.2, 1.8, 1.0]}, {"frame": 2, "value": [1.2, 1.8, 1.0]}]}
+    d["animation"] = {"start": 1, "end": 2, "tracks": [track]}
+    return d
+
+
+@pytest.fixture(scope="module")
+def references():
+    """Each frame rendered alone in this process (the still of that frame)."""
+    d = moving_light_photon_sequence()
+    scene = validate_scene(d)
+    return d, {k: render_frame(scene_at(scene, k))[0] for k in (1, 2)}
+
+
+def rgba_of(path) -> np.ndarray:
+    ch = exr_channels(path)
+    return np.stack([ch["R"], ch["G"], ch["B"], ch["A"]], axis=-1)
+
+
+def test_a_photon_sequence_renders_each_frame_with_its_own_photon_map(shared_farm, references, tmp_path):  # noqa: F811
+    d, ref = references
+    client = shared_farm.client
+    res = client.submit(d)
+    assert res["created"] and res["tiles"] == 8 and res["photon_tasks"] == 4, res  # 2 frames x 1 pass x 2 tasks
+    jid = res["id"]
+    job = shared_farm.wait_job(jid)
+    assert job["state"] == "done", job
+    assert job["stage"] == "gather" and job["photon_counts"]["done"] == 4 and job["frames_done"] == 2
+    tasks = job["photon_tasks"]
+    assert [(t["frame_index"], t["pass_index"], t["chunk"]) for t in tasks] == [(0, 0, 0), (0, 0, 1), (1, 0, 0), (1, 0, 1)]
+    assert min(t["started_at"] for t in job["tiles"]) >= max(t["finished_at"] for t in tasks), "gathers wait on the photons"
+    # Each frame's map is stored apart and is that frame's photons (the frame's light, the frame's seed).
+    names = sorted(p.name for p in (shared_farm.data / "jobs" / jid / "photons").iterdir())
+    assert names == ["0-0.npy", "0-1.npy", "0.npy", "f1-0-0.npy", "f1-0-1.npy", "f1-0.npy"]
+    scene = validate_scene(d)
+    maps = []
+    for i, k in enumerate((1, 2)):
+        r = client.http.get(f"/v1/jobs/{jid}/photons/0.npy", params={"frame_index": i})
+        assert r.status_code == 200, r.text
+        served, expected = photons_from_bytes(r.content), SceneRenderer(scene_at(scene, k)).trace_pass(0)
+        for field in PHOTON_DTYPE.names:
+            np.testing.assert_array_equal(served[field], expected[field])
+        maps.append(served)
+    assert not np.array_equal(maps[0]["pos"][:100], maps[1]["pos"][:100]), "the light moved: the frames' photons differ"
+    r = client.http.get(f"/v1/jobs/{jid}/photons/0.npy", params={"frame_index": 2})
+    assert r.status_code == 404 and "frame_index" in r.text, r.text
+    # Each frame is its in-process still; the two differ.
+    for k in (1, 2):
+        client.fetch_frame(jid, k, tmp_path / f"{k}.exr")
+        assert_same_image(tmp_path / f"{k}.exr", ref[k])
+    diff = np.abs(rgba_of(tmp_path / "1.exr")[..., :3] - rgba_of(tmp_path / "2.exr")[..., :3]).mean()
+    assert diff > 0.01 * float(ref[1].rgba[..., :3].mean()), diff
+    # The job's events: every photon task's, then the stage change to the gather, then the tiles and frames.
+    kinds = [k for k, _ in client.events(jid, after="0-0")]
+    assert kinds.count("photon") == 8 and kinds.count("frame") >= 2
+    assert max(i for i, k in enumerate(kinds) if k == "photon") < kinds.index("stage") < kinds.index("tile")
+
+
+def test_kill_9_mid_photon_task_of_a_sequence_loses_nothing(farm_factory, references, tmp_path):
+    d, ref = references
+    farm = farm_factory(workers=0, lease=1.5)
+    farm.add_worker(module="faulty_worker", FAULTY_TILES="none", FAULTY_PHOTON_SLEEP="30", CLFARM_WORKER_ID="victim", **FAULTY_ENV)
+    farm.wait_workers(1)
+    jid = farm.client.submit(d)["id"]
+    task = wait_photon_task(farm, jid, "victim")
+    os.kill(farm.workers[0].pid, signal.SIGKILL)
+    farm.workers[0].wait()
+    farm.add_worker(CLFARM_WORKER_ID="healthy")
+    job = farm.wait_job(jid, timeout=90)
+    assert job["state"] == "done", job
+    taken = job["photon_tasks"][task["index"]]
+    assert taken["worker"] == "healthy" and taken["attempts"] == 2
+    for k in (1, 2):
+        farm.client.fetch_frame(jid, k, tmp_path / f"{k}.exr")
+        assert_same_image(tmp_path / f"{k}.exr", ref[k])
