@@ -38,7 +38,7 @@ class ConnectionLostOnce(Queue):
         return super().get_job(*args, **kw)
 
 
-def stored_tile(storage: Storage, scene: dict, n: int) -> None:
+def stored_tile(storage: Storage, scene: dict, n: int, job: str = JOB) -> None:
     film = validate_scene(scene).film
     tile = tile_grid(film)[n]
     region = splat_region(tile, film)
@@ -52,7 +52,7 @@ def stored_tile(storage: Storage, scene: dict, n: int) -> None:
         samples=tile.pixels,
         seconds=0.1,
     )
-    path = storage.tile_path(JOB, n)
+    path = storage.tile_path(job, n)
     path.parent.mkdir(parents=True, exist_ok=True)
     result.write_exr(path, film.width, film.height)
 
@@ -84,3 +84,60 @@ def test_a_connection_lost_mid_assembly_leaves_the_job_to_the_recovery(redis_ser
     finally:
         assembler.close()
         queue.r.close()
+
+
+class ConnectionLostOncePerJob(Queue):
+    """The queue whose first read of each job meets the connection closed by the server."""
+
+    def __init__(self, *args, **kw):
+        super().__init__(*args, **kw)
+        self.lost: set[str] = set()
+
+    def get_job(self, job_id, *args, **kw):
+        if job_id not in self.lost:
+            self.lost.add(job_id)
+            raise redis.ConnectionError("Connection closed by server.")
+        return super().get_job(job_id, *args, **kw)
+
+
+def test_interrupted_assemblies_of_jobs_another_api_assembled_and_deleted_are_forgotten(redis_server, tmp_path):
+    """API instance A's assembly of each job is cut short by Redis (A counts the interruption); B's recovery
+    assembles the job and the job is deleted (the DELETE route: the queue, storage, B's forget). A kept a
+    count per such job for ever: its dict grew by one per deleted job. Its recovery loop now drops them."""
+    scene = tiny_scene(width=16, height=16, tile=16, spp=1)
+    fields = {"name": "t", "scene_sha256": "x", "width": 16, "height": 16, "spp": 1, "tile_size": 16}
+    storage = Storage(tmp_path / "store")
+    storage.ensure()
+    queue_a = ConnectionLostOncePerJob(connect(redis_server.url), lease_seconds=0.3)
+    queue_b = Queue(connect(redis_server.url), lease_seconds=0.3)
+    a, b = Assembler(queue_a, storage, Settings()), Assembler(queue_b, storage, Settings())
+    jobs = [f"outage1000{n:02d}" for n in range(3)]
+    try:
+        for jid in jobs:
+            storage.put_scene(jid, json.dumps(scene))
+            stored_tile(storage, scene, 0, jid)
+            queue_b.submit(jid, priority=50, tiles=1, fields=fields)
+            task, _ = queue_b.claim("w1")
+            assert queue_b.complete(jid, 0, task.fence, "w1", 0.1)[0] == "finalize"
+            a._finalize_logged(jid)  # interrupted: A counts it, the job stays assembling
+            assert jid in a._interrupted and queue_b.get_job(jid, tiles=False).state == "assembling"
+            deadline = time.monotonic() + 30
+            while not b.recover():  # B takes the assembly over once A's guard lapses
+                assert time.monotonic() < deadline, "the recovery never took the assembly over"
+                time.sleep(0.05)
+            assert queue_b.get_job(jid, tiles=False).state == "done"
+            assert queue_b.delete(jid) == "ok"
+            storage.delete_job(jid)
+            b.forget(jid)
+        assert sorted(a._interrupted) == jobs, "the fault was met for every job: the test proves something"
+        a.recover()  # its recovery loop's next round
+        assert a._interrupted == {}, a._interrupted
+        # and on the instance that deletes: its forget drops the count at once
+        a._interrupted["outage100099"] = 1
+        a.forget("outage100099")
+        assert a._interrupted == {}
+    finally:
+        a.close()
+        b.close()
+        queue_a.r.close()
+        queue_b.r.close()

@@ -105,6 +105,7 @@ class Assembler(FrameAssembly):
 
     def forget(self, job_id: str) -> None:
         with self._lock:
+            self._interrupted.pop(job_id, None)  # (a job deleted after an interrupted assembly)
             self._scenes.pop(job_id, None)
             self._grids.pop(job_id, None)
             # the job's rounds (job_id, first sample), a sequence's frames ("job_id/frame", 0)
@@ -194,7 +195,16 @@ class Assembler(FrameAssembly):
         for job_id in jobs:
             log.info("job %s: taking over its assembly", job_id)
             self._finalize_logged(job_id)
+        self._drop_settled_interruptions()
         return jobs
+
+    def _drop_settled_interruptions(self) -> None:
+        """Forget the interrupted counts of jobs no longer assembling: deleted, or assembled (or failed)
+        by another API instance's recovery, which this one never hears of (they grew without bound)."""
+        ids = list(self._interrupted)
+        for job_id, state in zip(ids, self.queue.job_states(ids), strict=True):
+            if state != "assembling":
+                self._interrupted.pop(job_id, None)
 
     # -- the preview -------------------------------------------------------------------------
     def preview_png(self, job_id: str, total: int) -> bytes | None:

@@ -433,6 +433,13 @@ class Queue(
             raise ValueError(res[1])
         return res[0], int(res[1]) if len(res) > 1 else 0, int(res[2]) if len(res) > 2 else 0
 
+    def job_states(self, job_ids: list[str]) -> list[str | None]:
+        """The states of these jobs, in one round trip (None: no such job, e.g. deleted)."""
+        pipe = self.r.pipeline(transaction=False)
+        for job_id in job_ids:
+            pipe.hget(self._k("job", job_id), "state")
+        return cast("list[str | None]", pipe.execute()) if job_ids else []
+
     def task_states(self, job_id: str, kind: str, indices: list[int]) -> list[str | None]:
         """The states of tasks ``indices`` of ``kind`` (None: no such task)."""
         if not indices:
