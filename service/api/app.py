@@ -25,8 +25,11 @@ from __future__ import annotations
 import asyncio
 import errno
 import logging
+import os
+import tempfile
 from collections.abc import Mapping
 from contextlib import asynccontextmanager
+from pathlib import Path
 
 import redis
 from fastapi import APIRouter, Depends, FastAPI, Request
@@ -127,10 +130,34 @@ def _install_error_handlers(app: FastAPI, redact: Redactor) -> None:
         if status is None:
             log.error("%s %s failed", request.method, request.url.path, exc_info=e)
             return body(request, 500, "Internal Server Error", ["Internal Server Error"])
+        where = _outside_storage(e, request.app.state.farm.storage.root)
+        if where is not None:  # not the storage's: a file of its own (a temporary one), named as such
+            log.error("%s %s: %s", request.method, request.url.path, e)
+            msg = f"the API could not use {where}: {e.strerror or e} (fix it on the API's machine; then retry)"
+            return body(request, status, msg, [msg], {"Retry-After": "5"})
         what = "is full" if status == 507 else "cannot be used"  # (EACCES may come from a read)
         log.error("the farm's storage %s (%s %s): %s", what, request.method, request.url.path, e)
         msg = f"the farm's storage {what}: {e.strerror or e} (free space on, or fix, the API's data directory; then retry)"
         return body(request, status, msg, [msg], {"Retry-After": "5"})
+
+
+def _outside_storage(e: OSError, storage_root: Path) -> str | None:
+    """What the error's file is when it names one outside the storage directory (its temporary
+    directory's files: "its temporary directory <path>"), else None: the storage's own paths, and an
+    error with no file name (a write to a file the storage opened), are the storage's."""
+    names = [f for f in (e.filename, e.filename2) if isinstance(f, (str, os.PathLike))]
+    if not names:
+        return None
+    root = os.path.realpath(storage_root)
+    for name in names:
+        path = os.path.realpath(name)
+        if path == root or path.startswith(root.rstrip(os.sep) + os.sep):
+            return None
+    path = os.fspath(names[0])
+    tmp = os.path.realpath(tempfile.gettempdir())
+    if os.path.realpath(path).startswith(tmp.rstrip(os.sep) + os.sep):
+        return f"its temporary directory (TMPDIR) {tmp}"
+    return f"the file {path}"
 
 
 _STORAGE_ERRNOS = {
