@@ -157,17 +157,14 @@ print(json.dumps({"increment": peak() - base, "device": grid.nbytes + occ.nbytes
 
 def test_a_volume_grid_and_its_occupancy_peak_near_their_device_bytes(tmp_path):
     n = 256
-    grid = np.zeros((n, n, n), np.uint8)
-    grid[n // 4 : n // 2] = 200
-    (tmp_path / "g.raw").write_bytes(grid.tobytes())  # 16 MiB of bytes, 64 MiB as float32
+    grid = np.lib.format.open_memmap(tmp_path / "g.npy", mode="w+", dtype=np.float32, shape=(n, n, n))  # 64 MiB
+    grid[n // 4 : n // 2] = 0.8
+    grid.flush()
     del grid
     vol = Volume(
-        file="g.raw",
-        format="raw",
-        dims=[n, n, n],
-        dtype="uint8",
+        file="g.npy",
         bounds={"min": [-1, -1, -1], "max": [1, 1, 1]},
-        transfer={"points": [[0.0, 0, 0, 0, 0], [255.0, 1, 1, 1, 1]]},
+        transfer={"points": [[0.0, 0, 0, 0, 0], [1.0, 1, 1, 1, 1]]},
         step=0.05,
     )
     out = subprocess.run(
@@ -175,5 +172,8 @@ def test_a_volume_grid_and_its_occupancy_peak_near_their_device_bytes(tmp_path):
     )
     got = __import__("json").loads(out.stdout.split("\n")[-2])
     assert got["occupied"] > 0
-    # the file's bytes (1/4 of the float grid) and slabs; the whole-grid occupancy temporaries were 2.5x the grid
-    assert got["increment"] < 1.5 * got["device"], got
+    # the float grid and a slab: the file's bytes beside the grid (2x), numpy's copy of them and the
+    # whole-grid occupancy temporaries (2.5x the grid) are gone (the file is mapped, a slab's pages let go)
+    from service.scene.volumefile import FINITE_CHECK_VOXELS
+
+    assert got["increment"] < got["device"] + 2 * FINITE_CHECK_VOXELS * 4, got  # (measured: 88 MiB; before: 184)

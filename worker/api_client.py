@@ -18,7 +18,7 @@ import httpx
 import numpy as np
 import tenacity
 
-from service.atomicfile import make_private, write_atomic
+from service.atomicfile import atomic_path, make_private, write_atomic
 from service.backoff import exponential, failure, next_sleep
 
 from .zero_copy import aligned_empty
@@ -79,6 +79,18 @@ def _aligned_body(resp: httpx.Response, max_bytes: int) -> memoryview:
     if at != len(buf):
         raise _Unavailable(f"the body ended after {at} of {len(buf)} bytes")
     return buf.data
+
+
+class _NotTheAsset(Exception):
+    """The bytes received do not hash to the asset's name."""
+
+
+def _file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(1 << 20):
+            h.update(chunk)
+    return h.hexdigest()
 
 
 class _Slices:
@@ -172,6 +184,44 @@ class ApiClient:
                     self._cache_warned = True
                     log.warning("the asset cache %s cannot be written (%s); assets are fetched, not kept", self.asset_cache, e)
         return data
+
+    def asset_file(self, sha256: str, keep_trying: Callable[[], bool] = lambda: True) -> Path | None:
+        """The path of an asset in the disk cache (hashed there, or streamed into it from the API and
+        hashed as it comes, never held whole in memory), or None where the cache cannot be written
+        (`asset`'s bytes then). For the largest assets (a volume grid), which the worker maps."""
+        path = self.asset_cache / sha256[:2] / sha256
+        if path.is_file() and _file_sha256(path) == sha256:
+            return path
+        url = f"/v1/assets/{sha256}"
+
+        def attempt() -> bool:
+            h = hashlib.sha256()
+            try:
+                with self.http.stream("GET", url) as resp:
+                    if resp.status_code >= 400:
+                        resp.read()  # (the detail)
+                        _check_status(resp)
+                    make_private(self.asset_cache)
+                    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+                        for chunk in resp.iter_bytes(1 << 20):
+                            h.update(chunk)
+                            f.write(chunk)
+                        if h.hexdigest() != sha256:
+                            raise _NotTheAsset  # (not renamed into the cache)
+            except httpx.TransportError as e:
+                raise _Unavailable(f"{type(e).__name__}: {e}") from None
+            except _NotTheAsset:
+                return False
+            return True
+
+        try:
+            if self._retrying("GET", url, keep_trying, attempt):
+                return path
+        except OSError as e:  # the cache cannot be written: the bytes, as `asset` fetches them
+            if not self._cache_warned:
+                self._cache_warned = True
+                log.warning("the asset cache %s cannot be written (%s); assets are fetched, not kept", self.asset_cache, e)
+        return None  # (bytes that do not match: `asset`'s caller refuses them, naming the asset)
 
     def photon_pass(self, job_id: str, pass_index: int, keep_trying: Callable[[], bool], frame_index: int = 0) -> bytes:
         """One pass's photon map (.npy bytes): every photon task of the pass, in chunk order (of a

@@ -42,13 +42,30 @@ class AssetSource:
     """Resolves the files a scene names (meshes, textures, volume grids) by path, relative to
     ``base_dir``, and assets by sha256 (``fetch``)."""
 
-    def __init__(self, base_dir: str | Path | None = None, fetch: Callable[[str], bytes] | None = None, confine: bool = False):
+    def __init__(
+        self,
+        base_dir: str | Path | None = None,
+        fetch: Callable[[str], bytes] | None = None,
+        confine: bool = False,
+        fetch_file: Callable[[str], Path | None] | None = None,
+    ):
+        """``fetch_file(sha256)``: the path of the asset in a verified local cache (None: not there, use
+        ``fetch``), for `source_view`."""
         self.base_dir = Path(base_dir) if base_dir is not None else None
         self._fetch = fetch
+        self._fetch_file = fetch_file
         self.confine = confine
         self._meshes: dict[MeshKey, Future[MeshData]] = {}  # prefetch_meshes' loads, each taken once by `mesh`
 
     def file_bytes(self, name: str) -> bytes:
+        path = self._resolve(name)
+        try:
+            return path.read_bytes()
+        except OSError as e:
+            raise AssetError(f"cannot read {path}: {e.strerror}") from None
+
+    def _resolve(self, name: str) -> Path:
+        """The path a scene's ``file`` names (relative to base_dir; inside it, with ``confine``)."""
         path = Path(name)
         if not path.is_absolute():
             if self.base_dir is None:
@@ -58,10 +75,7 @@ class AssetSource:
             folder = (self.base_dir or Path("/nonexistent")).resolve()
             if not path.resolve().is_relative_to(folder):
                 raise AssetError(f"{name} is outside the scene's folder {folder}")
-        try:
-            return path.read_bytes()
-        except OSError as e:
-            raise AssetError(f"cannot read {path}: {e.strerror}") from None
+        return path
 
     def asset_bytes(self, sha256: str) -> bytes:
         if self._fetch is None:
@@ -79,6 +93,20 @@ class AssetSource:
         if asset is None:
             raise AssetError("names neither a file nor an asset")
         return self.asset_bytes(asset)
+
+    def source_view(self, file: str | None, asset: str | None) -> bytes | memoryview:
+        """`source_bytes`, as a read-only mapping of the file where there is one (the scene's file, or the
+        asset in a verified local cache: ``fetch_file``): no copy in memory, its pages read as they are
+        touched, and let go by a reader that is done with them (service/scene/volumefile.py)."""
+        from .zero_copy import map_file
+
+        path = self._resolve(file) if file else self._fetch_file(asset) if asset and self._fetch_file else None
+        if path is None:
+            return self.source_bytes(file, asset)
+        try:
+            return map_file(path)
+        except OSError as e:
+            raise AssetError(f"cannot read {file or f'asset {asset}'}: {e.strerror}") from None
 
     def mesh(self, file: str | None, asset: str | None, fmt: str) -> MeshData:
         """A mesh shape's file loaded (service/scene/meshfile.py ``load_mesh``): the one

@@ -563,7 +563,9 @@ class Worker:
                 log.warning("could not report the preparation of job %s: %s", job_id, e)
 
         scene = validate_scene(self.api.scene_json(job_id, keep_trying), self.settings.limits)
-        assets = AssetSource(fetch=lambda sha: self.api.asset(sha, keep_trying))
+        assets = AssetSource(
+            fetch=lambda sha: self.api.asset(sha, keep_trying), fetch_file=lambda sha: self.api.asset_file(sha, keep_trying)
+        )
         share = _ApiBvhShare(self.api, keep_trying, self.settings.max_prepared_bytes) if self.settings.share_prepared else None
         if is_sequence(scene):  # each frame's renderer is made when its first tile comes
             assert self.device is not None

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import io
 import math
+import mmap
 import re
 from collections.abc import Callable
 
@@ -40,11 +41,14 @@ _REAL_KINDS = "biuf"
 _NPY_MAX_HEADER = 10_000  # numpy's own default max_header_size
 
 
-def _npy_header(data: bytes) -> tuple[tuple[int, ...], np.dtype, bool, int]:
+def _npy_header(data: bytes | memoryview) -> tuple[tuple[int, ...], np.dtype, bool, int]:
     """(shape, dtype, fortran_order, data offset) of a .npy file, from its header only
     (numpy's own reader, `numpy.lib.format`, which stops at ``_NPY_MAX_HEADER`` bytes
     before it evaluates the header)."""
-    stream = io.BytesIO(data)
+    # A mapped file (a worker's memoryview): its header's bytes only (a BytesIO of it would copy the whole
+    # grid; a BytesIO of bytes shares them). The API, which refuses a header with its length, has bytes.
+    head = data if isinstance(data, bytes) else bytes(data[: npy_format.MAGIC_LEN + 4 + _NPY_MAX_HEADER + 1])
+    stream = io.BytesIO(head)
     try:
         major, _ = npy_format.read_magic(stream)
     except ValueError:
@@ -160,12 +164,17 @@ def _positive(dims, what: str) -> None:
 
 
 def load_grid(
-    data: bytes, volume: Volume, max_voxels: int | None = None, into: Callable[[tuple[int, int, int]], np.ndarray] | None = None
+    data: bytes | memoryview,
+    volume: Volume,
+    max_voxels: int | None = None,
+    into: Callable[[tuple[int, int, int]], np.ndarray] | None = None,
 ) -> np.ndarray:
     """The density grid (before ``density_scale``) as float32 [z, y, x]: converted from its stored type and
     checked a slab at a time (`FINITE_CHECK_VOXELS`) into ``into((nz, ny, nx))``, the array a caller
     gives (a worker's aligned device array), else a fresh one; no whole-grid temporary (numpy's copy
-    of a .npy, a mask of non-finite values) besides it."""
+    of a .npy, a mask of non-finite values) besides it. ``data`` may be a read-only mapping of the file
+    (`memoryview` of an `mmap.mmap`, raw and .npy): each slab's pages are let go once it is converted, so
+    the file's bytes never sit in memory beside the grid (they are read again from the file if touched)."""
     grid = _stored_grid(data, volume, max_voxels)
     out = into(grid.shape) if into is not None else np.empty(grid.shape, np.float32)
     slab = max(1, FINITE_CHECK_VOXELS // max(1, grid.shape[1] * grid.shape[2]))
@@ -174,7 +183,21 @@ def load_grid(
         part[...] = grid[z : z + slab]
         if grid.dtype.kind == "f" and not np.all(np.isfinite(part)):
             raise VolumeFileError("the grid holds NaN or infinite values")
+        _let_go(data, grid[z : z + slab])
     return out
+
+
+def _let_go(data: bytes | memoryview, part: np.ndarray) -> None:
+    """Drop the resident pages of ``part`` (a view of ``data``) when ``data`` maps a file: they are the
+    file's, clean, and come back from it if read again (MADV_DONTNEED on a read-only mapping loses nothing)."""
+    mapping = data.obj if isinstance(data, memoryview) else None
+    if not isinstance(mapping, mmap.mmap) or not part.flags.c_contiguous or not hasattr(mmap, "MADV_DONTNEED"):
+        return
+    start = part.ctypes.data - np.frombuffer(data, np.uint8, count=1).ctypes.data
+    first = start - start % mmap.PAGESIZE
+    end = min(len(data), start + part.nbytes)
+    if end > first:
+        mapping.madvise(mmap.MADV_DONTNEED, first, end - first)
 
 
 FINITE_CHECK_VOXELS = 1 << 22

@@ -37,10 +37,13 @@ BUILD_OPTIONS = ("-cl-mad-enable",)
 
 def load_volume_grid(volume: Volume, assets: AssetSource | None, max_voxels: int | None = None) -> np.ndarray:
     """The density grid the volume names, float32 [z, y, x] (before density_scale), converted a slab at a
-    time into an aligned array that a device buffer is made over as it is (`read_only_buffer`); the
-    file's bytes are let go on return."""
+    time into an aligned array that a device buffer is made over as it is (`read_only_buffer`); a raw or
+    .npy file is mapped, each slab's pages let go once converted, so the peak is the float grid and a
+    slab (a float32 512³ grid's bytes beside it took the peak to 2x the grid); the mapping is let go on return."""
     assets = assets or AssetSource()
-    data = assets.source_bytes(volume.file, volume.asset)
+    # raw and .npy grids are read from a mapping of the file (no bytes object beside the float grid)
+    mapped = volume.format in ("raw", "npy")
+    data = assets.source_view(volume.file, volume.asset) if mapped else assets.source_bytes(volume.file, volume.asset)
     if max_voxels is None:
         max_voxels = get_settings().limits.max_volume_voxels
     return load_grid(data, volume, max_voxels, into=lambda shape: aligned_empty(shape, np.float32))
