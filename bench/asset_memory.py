@@ -11,7 +11,11 @@ the bytes of the asset's device buffers and the peak's increment over them:
   16² tile rendered; device bytes: the atlas's texels and level rows;
 * ``volume``: a volume-integrator scene over a 512³ float32 .npy grid (max_volume_voxels), the
   compositor made (its grid and occupancy uploaded) and one tile rendered; device bytes: the
-  grid's and the occupancy's buffers.
+  grid's and the occupancy's buffers;
+* ``farm volume`` (``--farm-volume-side N``, default 400: a 512³ float32 grid is just over the
+  API's max_upload_bytes): a worker of a local farm (private Redis, the API) renders a job over
+  that grid uploaded as an asset (streamed into its asset cache, mapped from there); its peak
+  (VmHWM) and its RSS before the job, read from /proc.
 
 The figures are in docs/benchmarks.md ("Memory").
 """
@@ -111,6 +115,53 @@ def child(case: str, folder: Path, side: int) -> dict:
     return {"base": base, "peak": _status_kib("VmHWM") * 1024, "device_bytes": device_bytes}
 
 
+def farm_volume(side: int) -> dict:
+    """The farm case: one fresh worker renders a volume job over a ``side``³ float32 grid asset."""
+    import io
+    import time
+
+    from service.client import FarmClient
+    from service.localfarm import LocalFarm
+    from service.settings import Settings
+
+    grid = np.zeros((side, side, side), np.float32)
+    grid[side // 4 : 3 * side // 4] = 0.5
+    buf = io.BytesIO()
+    np.save(buf, grid)
+    del grid
+    data = buf.getvalue()
+    del buf
+    settings = Settings()
+    with tempfile.TemporaryDirectory(prefix="clfarm-asset-memory-") as tmp:
+        farm_dir = Path(tmp) / "farm"
+        with LocalFarm(settings, workers=1, data_dir=farm_dir, redis_url="") as farm, FarmClient(farm.url, settings.token) as client:
+            sha = client.upload_asset(data)
+            del data
+            worker = farm.workers[0]
+            scene = volume_scene(Path(tmp), 2)  # (its file is replaced by the asset)
+            scene["volume"] = {**scene["volume"], "file": None, "asset": sha, "format": "npy"}
+            deadline = time.monotonic() + 120
+            while not any(w["alive"] for w in client.workers()):
+                assert time.monotonic() < deadline, "no worker registered"
+                time.sleep(0.2)
+            base = _proc_kib(worker.pid, "VmRSS") * 1024
+            job_id = client.submit(scene, no_cache=True)["id"]
+            while (job := client.job(job_id, tiles=False))["state"] not in ("done", "failed", "cancelled"):
+                assert time.monotonic() < deadline + 600, "the job did not end"
+                time.sleep(0.2)
+            assert job["state"] == "done", job
+            peak = _proc_kib(worker.pid, "VmHWM") * 1024
+    n_blocks = -(-side // 4)
+    return {"base": base, "peak": peak, "device_bytes": side**3 * 4 + n_blocks**3}
+
+
+def _proc_kib(pid: int, field: str) -> int:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return int(line.split()[1])
+    raise KeyError(field)
+
+
 def run_case(case: str, side: int) -> dict:
     with tempfile.TemporaryDirectory(prefix="clfarm-asset-memory-") as tmp:
         cmd = [sys.executable, "-m", "bench.asset_memory", "--child", case, "--folder", tmp, "--side", str(side)]
@@ -125,6 +176,8 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description="peak RSS of the largest texture and volume against their device buffers")
     ap.add_argument("--texture-side", type=int, default=8192)
     ap.add_argument("--volume-side", type=int, default=512)
+    ap.add_argument("--farm-volume-side", type=int, default=400)
+    ap.add_argument("--skip-farm", action="store_true")
     ap.add_argument("--rounds", type=int, default=1)
     ap.add_argument("--only", choices=CASES)
     ap.add_argument("--child", choices=CASES)
@@ -136,15 +189,19 @@ def main(argv: list[str] | None = None) -> None:
         return
     cases = [args.only] if args.only else list(CASES)
     runs: dict[str, list[dict]] = {c: [] for c in cases}
+    if not args.skip_farm and not args.only:
+        runs["farm volume"] = []
     for _ in range(args.rounds):
         for case in cases:
             runs[case].append(run_case(case, args.texture_side if case == "texture" else args.volume_side))
-    print(f"{'case':<8} {'base MiB':>9} {'peak MiB':>9} {'device MiB':>11} {'(peak-base)/device':>19}")
+        if "farm volume" in runs:
+            runs["farm volume"].append(farm_volume(args.farm_volume_side))
+    print(f"{'case':<12} {'base MiB':>9} {'peak MiB':>9} {'device MiB':>11} {'(peak-base)/device':>19}")
     for case, got in runs.items():
         base = statistics.median(r["base"] for r in got) / MIB
         peak = statistics.median(r["peak"] for r in got) / MIB
         dev = got[0]["device_bytes"] / MIB
-        print(f"{case:<8} {base:9.0f} {peak:9.0f} {dev:11.0f} {(peak - base) / dev:19.2f}x")
+        print(f"{case:<12} {base:9.0f} {peak:9.0f} {dev:11.0f} {(peak - base) / dev:19.2f}x")
 
 
 if __name__ == "__main__":
