@@ -109,3 +109,17 @@ def test_kill_9_mid_photon_task_of_a_sequence_loses_nothing(farm_factory, refere
     for k in (1, 2):
         farm.client.fetch_frame(jid, k, tmp_path / f"{k}.exr")
         assert_same_image(tmp_path / f"{k}.exr", ref[k])
+
+
+def test_a_photon_sequences_tasks_count_its_photon_tasks_against_max_tasks():
+    from service.scene import SceneError
+    from service.scene.limits import Limits
+
+    d = moving_light_photon_sequence()  # 2 frames x (4 tiles + 1 pass x 2 photon tasks) = 12 tasks
+    validate_scene(d, Limits(max_tasks=12))
+    with pytest.raises(SceneError) as e:
+        validate_scene(d, Limits(max_tasks=11))
+    assert e.value.messages == [
+        "integrator.photon_tasks: 2 frame(s) × (4 tiles + 1 passes × 2 photon tasks) = 12 tasks exceed the limit max_tasks=11 "
+        "(fewer photon tasks or passes, or fewer frames a job)"
+    ]

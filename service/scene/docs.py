@@ -50,6 +50,7 @@ FIELD_LIMITS: dict[str, tuple[str, ...]] = {
     "PathIntegrator.max_depth": ("max_depth",),
     "PhotonIntegrator.max_depth": ("max_depth",),
     "PhotonIntegrator.photons": ("max_photons",),
+    "PhotonIntegrator.photon_tasks": ("max_tasks",),
     # The whole document's nesting depth is counted on its JSON text (service/scene/json_limits.py).
     "Scene.shapes": ("max_shapes", "max_spheres", "max_triangles", "max_json_depth"),
     "Scene.lights": ("max_lights",),

@@ -41,7 +41,8 @@ class Limits(BaseModel):
     max_tasks: int = Field(
         default=4_000_000,
         ge=1,
-        description="tiles × frames of one job: its farm tasks (a 4K shot of 240 frames in 32-px tiles is 1.94M). "
+        description="tiles × frames of one job (with photon mapping, (tiles + passes × photon_tasks) × frames): its farm "
+        "tasks (a 4K shot of 240 frames in 32-px tiles is 1.94M). "
         "The bound is Redis memory: ~400 bytes a task queued, ~730 done, kept until the job is deleted "
         "(4M: ~2.8 GiB); the tasks are enqueued in chunks (settings.enqueue_chunk), so their number does "
         "not block the farm, but a cancel or delete is still one Redis script over every task (~60 µs each)",

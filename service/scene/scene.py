@@ -127,6 +127,17 @@ class Scene(ContractModel):
                     f"the limit max_tasks={limits.max_tasks} (larger tiles, or fewer frames a job)"
                 ]
             )
+        integ = self.integrator
+        if integ.type == "photon":  # and each frame's photon tasks (passes × photon_tasks: service/protocol/photons.py)
+            photon = integ.passes * integ.photon_tasks
+            if (tiles + photon) * frames > limits.max_tasks:
+                raise SceneError(
+                    [
+                        f"integrator.photon_tasks: {frames} frame(s) × ({tiles} tiles + {integ.passes} passes × {integ.photon_tasks} "
+                        f"photon tasks) = {(tiles + photon) * frames} tasks exceed the limit max_tasks={limits.max_tasks} "
+                        "(fewer photon tasks or passes, or fewer frames a job)"
+                    ]
+                )
         return self
 
     @model_validator(mode="after")
