@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import io
 import math
+import mmap
 import re
+from collections.abc import Callable
 
 import numpy as np
 from numpy.lib import format as npy_format
@@ -39,11 +41,14 @@ _REAL_KINDS = "biuf"
 _NPY_MAX_HEADER = 10_000  # numpy's own default max_header_size
 
 
-def _npy_header(data: bytes) -> tuple[tuple[int, ...], np.dtype, bool, int]:
+def _npy_header(data: bytes | memoryview) -> tuple[tuple[int, ...], np.dtype, bool, int]:
     """(shape, dtype, fortran_order, data offset) of a .npy file, from its header only
     (numpy's own reader, `numpy.lib.format`, which stops at ``_NPY_MAX_HEADER`` bytes
     before it evaluates the header)."""
-    stream = io.BytesIO(data)
+    # A mapped file (a worker's memoryview): its header's bytes only (a BytesIO of it would copy the whole
+    # grid; a BytesIO of bytes shares them). The API, which refuses a header with its length, has bytes.
+    head = data if isinstance(data, bytes) else bytes(data[: npy_format.MAGIC_LEN + 4 + _NPY_MAX_HEADER + 1])
+    stream = io.BytesIO(head)
     try:
         major, _ = npy_format.read_magic(stream)
     except ValueError:
@@ -158,12 +163,41 @@ def _positive(dims, what: str) -> None:
         raise VolumeFileError(f"{what} {tuple(dims)} has a dimension < 1")
 
 
-def load_grid(data: bytes, volume: Volume, max_voxels: int | None = None) -> np.ndarray:
-    """The density grid (before ``density_scale``) as float32 [z, y, x]."""
-    out = np.ascontiguousarray(_stored_grid(data, volume, max_voxels), dtype=np.float32)
-    if not np.all(np.isfinite(out)):
-        raise VolumeFileError("the grid holds NaN or infinite values")
+def load_grid(
+    data: bytes | memoryview,
+    volume: Volume,
+    max_voxels: int | None = None,
+    into: Callable[[tuple[int, int, int]], np.ndarray] | None = None,
+) -> np.ndarray:
+    """The density grid (before ``density_scale``) as float32 [z, y, x]: converted from its stored type and
+    checked a slab at a time (`FINITE_CHECK_VOXELS`) into ``into((nz, ny, nx))``, the array a caller
+    gives (a worker's aligned device array), else a fresh one; no whole-grid temporary (numpy's copy
+    of a .npy, a mask of non-finite values) besides it. ``data`` may be a read-only mapping of the file
+    (`memoryview` of an `mmap.mmap`, raw and .npy): each slab's pages are let go once it is converted, so
+    the file's bytes never sit in memory beside the grid (they are read again from the file if touched)."""
+    grid = _stored_grid(data, volume, max_voxels)
+    out = into(grid.shape) if into is not None else np.empty(grid.shape, np.float32)
+    slab = max(1, FINITE_CHECK_VOXELS // max(1, grid.shape[1] * grid.shape[2]))
+    for z in range(0, grid.shape[0], slab):
+        part = out[z : z + slab]
+        part[...] = grid[z : z + slab]
+        if grid.dtype.kind == "f" and not np.all(np.isfinite(part)):
+            raise VolumeFileError("the grid holds NaN or infinite values")
+        _let_go(data, grid[z : z + slab])
     return out
+
+
+def _let_go(data: bytes | memoryview, part: np.ndarray) -> None:
+    """Drop the resident pages of ``part`` (a view of ``data``) when ``data`` maps a file: they are the
+    file's, clean, and come back from it if read again (MADV_DONTNEED on a read-only mapping loses nothing)."""
+    mapping = data.obj if isinstance(data, memoryview) else None
+    if not isinstance(mapping, mmap.mmap) or not part.flags.c_contiguous or not hasattr(mmap, "MADV_DONTNEED"):
+        return
+    start = part.ctypes.data - np.frombuffer(data, np.uint8, count=1).ctypes.data
+    first = start - start % mmap.PAGESIZE
+    end = min(len(data), start + part.nbytes)
+    if end > first:
+        mapping.madvise(mmap.MADV_DONTNEED, first, end - first)
 
 
 FINITE_CHECK_VOXELS = 1 << 22
@@ -187,7 +221,8 @@ def grid_problem(data: bytes, volume: Volume, max_voxels: int) -> str | None:
 
 
 def _stored_grid(data: bytes, volume: Volume, max_voxels: int | None) -> np.ndarray:
-    """The grid [z, y, x] in the type it is stored in, its size and type checked."""
+    """The grid [z, y, x] in the type it is stored in, its size and type checked: a view of ``data``
+    where it is stored as it is (raw, .npy, raw NRRD), not a copy."""
     dims = grid_dims(data, volume)
     if max_voxels is not None:
         try:
@@ -208,8 +243,9 @@ def _stored_grid(data: bytes, volume: Volume, max_voxels: int | None) -> np.ndar
         need = nx * ny * nz * dtype.itemsize
         if len(data) - offset != need:  # before numpy allocates the array its header promises
             raise VolumeFileError(f"the .npy data has {len(data) - offset} bytes; shape {(nz, ny, nx)} of {dtype} needs {need}")
-        try:
-            grid = np.load(io.BytesIO(data), allow_pickle=False)
+        try:  # (the header promised exactly these bytes: checked above)
+            fortran = _npy_header(data)[2]
+            grid = np.frombuffer(data, dtype, count=nx * ny * nz, offset=offset).reshape((nz, ny, nx), order="F" if fortran else "C")
         except Exception as e:
             raise VolumeFileError(f"cannot read the .npy array: {e}") from None
     else:
