@@ -1043,17 +1043,22 @@ def _render(
     allow_outside: bool,
 ) -> None:
     from .output_files import check_writable
-    from .scene import validate_scene
-    from .scene.frame_document import frame_document
     from .scene_files import apply_overrides, check_named_files, load_scene_file
 
     data = apply_overrides(load_scene_file(scene), spp)
     startup_timeline.mark("scene file read")
-    # the device opens and the last render's programs build from here, while the scene is checked
+    # the device opens and the last render's programs build from here, while the scene is checked; the
+    # scene models (service.scene: ~0.07 s of imports, the GIL held) are imported only after the head
+    # start's threads have started, so that PoCL's builds and the mesh files' parse run beside them
     head_start = _InProcessHeadStart() if in_process else None
-    data = frame_document(data, frame, settings.limits)  # frame K as a still scene; every path below renders stills
+    if frame is not None:  # frame K as a still scene (validated; without --frame the document is one); every path below renders stills
+        from .scene.frame_document import frame_document
+
+        data = frame_document(data, frame, settings.limits)
     if head_start is not None:
         head_start.begin_with(data, scene.parent, allow_outside)
+    from .scene import validate_scene
+
     # A bad scene, or a file it names that is missing or outside its folder, fails here, before any farm starts.
     validated = validate_scene(data, settings.limits)
     startup_timeline.mark("scene validated")
