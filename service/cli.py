@@ -890,14 +890,15 @@ def _render_in_process(settings: Settings, scene, output: Path, preview: Path | 
     # the guessed meshes the scene names load on (more start only now: a guess missed them), others are let go
     assets.keep_prefetched(mesh_files(scene))
     assets.prefetch_meshes(mesh_files(scene))
-    from worker.bvh_sharing import DirectoryBvhShare
-    from worker.render import render_frame
+    with startup_gc.paused():
+        from worker.bvh_sharing import DirectoryBvhShare
+        from worker.render import render_frame
 
-    from . import __version__
-    from .imaging.exr import write_frame
-    from .imaging.preview import write_png
-    from .output_files import OutputPathError
-    from .scene import tile_grid
+        from . import __version__
+        from .imaging.exr import write_frame
+        from .imaging.preview import write_png
+        from .output_files import OutputPathError
+        from .scene import tile_grid
 
     startup_timeline.mark("worker imported")
     total = len(tile_grid(scene.film))
@@ -1050,17 +1051,19 @@ def _render(
     # the device opens and the last render's programs build from here, while the scene is checked; the
     # scene models (service.scene: ~0.07 s of imports, the GIL held) are imported only after the head
     # start's threads have started, so that PoCL's builds and the mesh files' parse run beside them
-    head_start = _InProcessHeadStart() if in_process else None
-    if frame is not None:  # frame K as a still scene (validated; without --frame the document is one); every path below renders stills
-        from .scene.frame_document import frame_document
+    # (the collector paused meanwhile: what these imports and the validator build lives as long as the process)
+    with startup_gc.paused():
+        head_start = _InProcessHeadStart() if in_process else None
+        if frame is not None:  # frame K as a still scene (validated; without --frame the document is one); every path below renders stills
+            from .scene.frame_document import frame_document
 
-        data = frame_document(data, frame, settings.limits)
-    if head_start is not None:
-        head_start.begin_with(data, scene.parent, allow_outside)
-    from .scene import validate_scene
+            data = frame_document(data, frame, settings.limits)
+        if head_start is not None:
+            head_start.begin_with(data, scene.parent, allow_outside)
+        from .scene import validate_scene
 
-    # A bad scene, or a file it names that is missing or outside its folder, fails here, before any farm starts.
-    validated = validate_scene(data, settings.limits)
+        # A bad scene, or a file it names that is missing or outside its folder, fails here, before any farm starts.
+        validated = validate_scene(data, settings.limits)
     startup_timeline.mark("scene validated")
     check_named_files(validated, scene.parent, allow_outside=allow_outside)
     # and the files it writes, before a render that could take minutes is lost at its end

@@ -12,13 +12,20 @@ is off from here; `resume` (at the end of service/cli.py) freezes what was made 
 turns it back on. Re-enabling it without the freeze only moves the cost to the next full
 collection. Any other program that imports service.cli (a test, a script) keeps its
 collector as it is: a freeze there would also keep any garbage it has not collected yet.
+
+The imports that only some commands need come after that, inside the command: `render --in-process`
+imports the scene models and builds the Scene validator (~70k more objects: the collector's passes over
+them took ~0.03-0.05 CPU-s there) and then the worker's modules; `paused` pauses the collector around
+them the same way.
 """
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import os
 import sys
+from collections.abc import Iterator
 
 
 def _is_startup() -> bool:
@@ -29,7 +36,8 @@ def _is_startup() -> bool:
     return os.path.basename(argv0) == "clfarm" or parts[-2:] == ["service", "cli.py"]
 
 
-PAUSED = gc.isenabled() and _is_startup()
+STARTUP = _is_startup()
+PAUSED = gc.isenabled() and STARTUP
 if PAUSED:
     gc.disable()
 
@@ -39,5 +47,20 @@ def resume() -> None:
     global PAUSED
     if PAUSED:
         PAUSED = False
+        gc.freeze()
+        gc.enable()
+
+
+@contextlib.contextmanager
+def paused() -> Iterator[None]:
+    """The collector paused inside the block, and what the block made frozen after it, as for the
+    CLI's own imports (only in clfarm's start-up, and only when the collector is on)."""
+    if not (STARTUP and gc.isenabled()):
+        yield
+        return
+    gc.disable()
+    try:
+        yield
+    finally:
         gc.freeze()
         gc.enable()

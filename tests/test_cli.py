@@ -406,6 +406,7 @@ def test_version_prints_the_package_version():
         ({"CLFARM_MAX_UPLOAD_BYTES": "abc"}, "CLFARM_MAX_UPLOAD_BYTES: Input should be a valid integer"),
         ({"CLFARM_LIMIT_MAX_SPP": "abc"}, "CLFARM_LIMIT_MAX_SPP: 'abc' is not a whole number"),
         ({"CLFARM_LIMIT_MAX_SPP": "-5"}, "CLFARM_LIMIT_MAX_SPP: Input should be greater than or equal to 1"),
+        ({"CLFARM_LIMITS": "{max_spp: 5"}, "CLFARM_LIMITS: '{max_spp: 5' is not JSON"),
     ],
 )
 def test_a_setting_that_does_not_parse_is_exit_2_naming_the_variable(env, message):
