@@ -36,7 +36,7 @@ def _run(code: str, argv0: str | None = None) -> tuple[int, bool]:
 
 def test_the_cli_as_the_process_freezes_its_start_up_and_collects_again():
     frozen, enabled = _run(AS_MAIN)
-    assert frozen > 10_000 and enabled  # (typer, rich, pydantic, the scene models: ~90k objects)
+    assert frozen > 10_000 and enabled  # (typer, rich, pydantic, the settings: ~60k objects)
 
 
 def test_the_clfarm_script_is_a_start_up_too():
@@ -49,3 +49,32 @@ def test_importing_the_cli_elsewhere_leaves_the_collector_alone():
     # a program that turned it off keeps it off
     frozen, enabled = _run("import gc\ngc.disable()\n" + AS_IMPORT.replace("import gc\n", ""))
     assert (frozen, enabled) == (0, False)
+
+
+# a command's own imports in the start-up (`render --in-process`: the scene models, the worker): paused, then frozen
+PAUSED_BLOCK = (
+    "import gc\n"
+    "from service import startup_gc\n"
+    "startup_gc.resume()\n"  # (as service/cli.py does once imported)
+    "before = gc.get_freeze_count()\n"
+    "with startup_gc.paused():\n"
+    "    inside = gc.isenabled()\n"
+    "    made = [[i] for i in range(5000)]\n"
+    "print(inside, gc.get_freeze_count() - before >= 5000, gc.isenabled())\n"
+    "print(0, True)\n"
+)
+
+
+def _paused_block(argv0: str) -> list[str]:
+    code = f"import sys\nsys.argv = [{argv0!r}, 'render']\n" + PAUSED_BLOCK
+    r = subprocess.run([sys.executable, "-c", code], env=python_env(dict(os.environ)), capture_output=True, text=True, cwd=REPO, timeout=60)
+    assert r.returncode == 0, r.stderr
+    return r.stdout.split()[:3]
+
+
+def test_a_commands_imports_in_the_start_up_are_paused_then_frozen():
+    assert _paused_block("/some/venv/bin/clfarm") == ["False", "True", "True"]
+
+
+def test_outside_the_start_up_a_paused_block_leaves_the_collector_alone():
+    assert _paused_block("x") == ["True", "False", "True"]
