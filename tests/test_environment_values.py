@@ -7,6 +7,7 @@ the same fields is the reference: every case below must give the same values or 
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import subprocess
@@ -127,6 +128,8 @@ def test_the_scene_packages_names_load_with_their_modules():
 
     assert package.Scene is scene_module.Scene and package.validate_scene is scene_module.validate_scene
     assert package.Mesh is shapes.Mesh
-    assert set(package.__all__) <= set(dir(package))
+    assert sorted(package.__all__) == sorted(package._HOMES)  # (every name has its module, and only those)
+    for name in package.__all__:
+        assert getattr(importlib.import_module(f"service.scene.{package._HOMES[name]}"), name) is getattr(package, name)
     with pytest.raises(AttributeError, match="no attribute 'Nope'"):
         package.Nope  # noqa: B018

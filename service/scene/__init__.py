@@ -59,7 +59,36 @@ _HOMES = {
     "tile_grid": "tiles",
 }
 
-__all__ = sorted(_HOMES)
+__all__ = [
+    "Box",
+    "BlinnPhong",
+    "Camera",
+    "Conductor",
+    "Crop",
+    "DEFAULT_LIMITS",
+    "Dielectric",
+    "Diffuse",
+    "EnvironmentLight",
+    "Film",
+    "Integrator",
+    "Light",
+    "Limits",
+    "Material",
+    "Mesh",
+    "Mirror",
+    "PathIntegrator",
+    "PointLight",
+    "Quad",
+    "Rectangle",
+    "Disk",
+    "Scene",
+    "SceneError",
+    "Shape",
+    "Sphere",
+    "Tile",
+    "tile_grid",
+    "validate_scene",
+]
 
 
 def __getattr__(name: str) -> Any:
