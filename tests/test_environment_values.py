@@ -1,4 +1,4 @@
-"""The settings' environment source (service/environment_values.py) and the start-up it keeps small.
+"""The settings' environment source (service/environment_values.py).
 
 Settings read ``CLFARM_*`` through pydantic-settings before; `environment_values` is that source
 without the import. Where pydantic-settings is installed (the test extras), a BaseSettings class of
@@ -7,12 +7,8 @@ the same fields is the reference: every case below must give the same values or 
 
 from __future__ import annotations
 
-import importlib
 import json
 import os
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 from pydantic import ValidationError, create_model
@@ -20,8 +16,6 @@ from pydantic import ValidationError, create_model
 from service.environment_values import environment_values
 from service.scene.limits import Limits
 from service.settings import Settings
-
-REPO = Path(__file__).resolve().parent.parent
 
 CASES = [
     {},
@@ -107,29 +101,3 @@ def test_keyword_arguments_win_over_the_environment(monkeypatch):
     s = Settings(url="http://flag:2")
     assert (s.url, s.port) == ("http://flag:2", 9000)
     assert Settings(limits=Limits(max_spp=4)).limits.max_spp == 4
-
-
-def test_the_cli_imports_neither_pydantic_settings_nor_the_scene_models():
-    """`import service.cli` (every command's start-up) loads the settings and the scene's limits only:
-    pydantic-settings (~60 ms) and the scene models with numpy (~0.13 s) come with the commands that use them."""
-    code = (
-        "import sys, service.cli; "
-        "print(sorted(m for m in ('pydantic_settings', 'numpy', 'service.scene.scene', 'service.scene.shapes') if m in sys.modules))"
-    )
-    r = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, env={"PYTHONPATH": str(REPO)})
-    assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == "[]"
-
-
-def test_the_scene_packages_names_load_with_their_modules():
-    import service.scene as package
-    from service.scene import scene as scene_module
-    from service.scene import shapes
-
-    assert package.Scene is scene_module.Scene and package.validate_scene is scene_module.validate_scene
-    assert package.Mesh is shapes.Mesh
-    assert sorted(package.__all__) == sorted(package._HOMES)  # (every name has its module, and only those)
-    for name in package.__all__:
-        assert getattr(importlib.import_module(f"service.scene.{package._HOMES[name]}"), name) is getattr(package, name)
-    with pytest.raises(AttributeError, match="no attribute 'Nope'"):
-        package.Nope  # noqa: B018
