@@ -91,15 +91,16 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    """A name of the interface, from its module (imported now if it was not)."""
-    home = _HOMES.get(name)
-    if home is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{home}", __name__), name)
-    globals()[name] = value  # (found directly from now on)
-    return value
+if not TYPE_CHECKING:  # (for mypy the names are the imports above: an unknown name stays an error)
 
+    def __getattr__(name: str) -> Any:
+        """A name of the interface, from its module (imported now if it was not)."""
+        home = _HOMES.get(name)
+        if home is None:
+            raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+        value = getattr(importlib.import_module(f".{home}", __name__), name)
+        globals()[name] = value  # (found directly from now on)
+        return value
 
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_HOMES))
+    def __dir__() -> list[str]:
+        return sorted(set(globals()) | set(_HOMES))
