@@ -77,10 +77,6 @@ typedef struct {
     int depth_seen;
     int64_t forced_median;
     int64_t kind_splits;   /* nodes split into their triangles and their parallelograms */
-    /* after build_bvh2: nodes [0, nserial) came from the serial top levels (the subtree roots
-     * among them); [sub_lo[k], sub_hi[k]) the rest of subtree k, children only inside it */
-    int64_t nserial, nsub;
-    int64_t *sub_lo, *sub_hi;
 } Builder;
 
 static inline void box_grow_ref(Box *b, const Ref *r) {
@@ -237,20 +233,6 @@ static void run_slices(Slice *sl, int threads, const Builder *B, const Ref *refs
     for (int t = 1; t < threads; t++) {
         if (started[t]) pthread_join(tid[t], NULL);
         else slice_main(&sl[t]); /* no thread: do it here */
-    }
-}
-
-/* Run fn on `threads` argument records of `size` bytes at arg (the calling thread takes the
- * first; one whose thread cannot start runs here too). */
-static void run_threads(void *(*fn)(void *), void *arg, size_t size, int threads) {
-    pthread_t tid[MAX_THREADS];
-    int started[MAX_THREADS] = {0};
-    char *a = (char *)arg;
-    for (int t = 1; t < threads; t++) started[t] = pthread_create(&tid[t], NULL, fn, a + t * size) == 0;
-    fn(a);
-    for (int t = 1; t < threads; t++) {
-        if (started[t]) pthread_join(tid[t], NULL);
-        else fn(a + t * size);
     }
 }
 
@@ -519,12 +501,7 @@ static int build_bvh2(Builder *B, int64_t n, int threads) {
     int64_t root = new_node(B);
     if (root < 0) return -1;
     Task first = {root, 0, n, 0};
-    B->nsub = 0;
-    if (threads <= 1 || n < 2 * PAR_BIN_MIN) {
-        int rc1 = build_nodes(B, first, NULL, 0, 1, NULL);
-        B->nserial = B->nnodes;
-        return rc1;
-    }
+    if (threads <= 1 || n < 2 * PAR_BIN_MIN) return build_nodes(B, first, NULL, 0, 1, NULL);
     Slice *sl = (Slice *)malloc((size_t)threads * sizeof(Slice));
     TaskList tasks = {0};
     if (!sl) return -1;
@@ -532,15 +509,11 @@ static int build_bvh2(Builder *B, int64_t n, int threads) {
     int64_t grain = n / (16 * threads);
     int rc = build_nodes(B, first, &tasks, grain, threads, sl);
     free(sl);
-    B->nserial = B->nnodes;
     if (rc < 0 || tasks.n == 0) { free(tasks.v); return rc; }
 
     int64_t *first_node = (int64_t *)calloc((size_t)tasks.n, sizeof(int64_t));
     int64_t *node_count = (int64_t *)calloc((size_t)tasks.n, sizeof(int64_t));
     int *owner = (int *)calloc((size_t)tasks.n, sizeof(int));
-    B->sub_lo = (int64_t *)malloc((size_t)tasks.n * sizeof(int64_t));
-    B->sub_hi = (int64_t *)malloc((size_t)tasks.n * sizeof(int64_t));
-    if (!B->sub_lo || !B->sub_hi) rc = -1;
     SubtreeWorker *w = (SubtreeWorker *)calloc((size_t)threads, sizeof(SubtreeWorker));
     pthread_t tid[MAX_THREADS];
     int started[MAX_THREADS] = {0};
@@ -580,9 +553,6 @@ static int build_bvh2(Builder *B, int64_t n, int threads) {
     for (int64_t k = 0; rc == 0 && k < tasks.n; k++) {
         const Node2 *src = w[owner[k]].local.nodes + first_node[k];
         const int64_t m = node_count[k], base = B->nnodes, shift = base - 1 - first_node[k];
-        B->sub_lo[k] = base;
-        B->sub_hi[k] = base + m - 1;
-        B->nsub = k + 1;
         for (int64_t j = 1; j < m && rc == 0; j++)
             if (new_node(B) < 0) rc = -1;
         if (rc) break;
@@ -635,18 +605,7 @@ typedef struct {
     FBuf *nodes, *prims;
     int64_t wide_nodes, leaves, packets, max_wide_depth, filled_lanes;
     int error;
-    /* the leaves whose packets are still to write (fill_packets), in the order emitted */
-    struct LeafJob *jobs;
-    int64_t njobs, jobs_cap;
 } Collapse;
-
-/* A leaf's packets: its refs [start, start + count) into prims from float `out` on. The
- * collapse reserves the space and lists the leaf; the lanes are written afterwards, on
- * the threads: each lane is a function of its primitive alone, so the same bytes. */
-typedef struct LeafJob {
-    int64_t out;
-    int32_t start, count, rows;
-} LeafJob;
 
 
 /* Write lane l of packet pk (row stride W) for the primitive ref.prim of kind C->kind. */
@@ -678,62 +637,21 @@ static int32_t emit_leaf(Collapse *C, const Node2 *leaf) {
     if (C->prims->n % (2 * W)) { C->error = 3; return EMPTY_REF; }
     int64_t unit = C->prims->n / (2 * W);
     if ((uint64_t)unit > LEAF_OFFSET_MAX) { C->error = 4; return EMPTY_REF; }
-    const int64_t out = C->prims->n;
-    if (!fbuf_grow(C->prims, npk * rows * W)) { C->error = 1; return EMPTY_REF; }
-    if (C->njobs == C->jobs_cap) {
-        int64_t cap = C->jobs_cap ? C->jobs_cap * 2 : 1024;
-        LeafJob *q = (LeafJob *)realloc(C->jobs, (size_t)cap * sizeof(LeafJob));
-        if (!q) { C->error = 1; return EMPTY_REF; }
-        C->jobs = q;
-        C->jobs_cap = cap;
+    float *out = fbuf_grow(C->prims, npk * rows * W);
+    if (!out) { C->error = 1; return EMPTY_REF; }
+    for (int64_t p = 0; p < npk; p++) {
+        float *pk = out + p * rows * W;
+        for (int l = 0; l < W; l++) {
+            int64_t i = p * W + l;
+            if (i >= leaf->count) i = leaf->count - 1; /* pad with a duplicate: same hit, same id */
+            else C->filled_lanes++;
+            write_lane(C, pk, W, l, C->B->refs[leaf->start + i].prim);
+        }
     }
-    C->jobs[C->njobs++] = (LeafJob){out, leaf->start, leaf->count, rows};
-    C->filled_lanes += leaf->count;
     C->leaves++;
     C->packets += npk;
     uint32_t code = ((uint32_t)kind << LEAF_KIND_SHIFT) | ((uint32_t)(npk - 1) << LEAF_PACKETS_SHIFT) | (uint32_t)unit;
     return ~(int32_t)code;
-}
-
-/* Write the packets of the listed leaves [lo, hi). */
-static void fill_leaves(const Collapse *C, int64_t lo, int64_t hi) {
-    const int W = C->B->width;
-    const Ref *refs = C->B->refs;
-    for (int64_t j = lo; j < hi; j++) {
-        const LeafJob *b = &C->jobs[j];
-        const int rows = b->rows;
-        const int64_t npk = (b->count + W - 1) / W;
-        for (int64_t p = 0; p < npk; p++) {
-            float *pk = C->prims->p + b->out + p * rows * W;
-            for (int l = 0; l < W; l++) {
-                int64_t i = p * W + l;
-                if (i >= b->count) i = b->count - 1; /* pad with a duplicate: same hit, same id */
-                write_lane(C, pk, W, l, refs[b->start + i].prim);
-            }
-        }
-    }
-}
-
-typedef struct {
-    const Collapse *C;
-    int64_t lo, hi;
-} FillSlice;
-
-static void *fill_main(void *arg) {
-    FillSlice *f = (FillSlice *)arg;
-    fill_leaves(f->C, f->lo, f->hi);
-    return NULL;
-}
-
-/* Write all listed leaves' packets on `threads` threads (slices of the list), then forget them. */
-static void fill_packets(Collapse *C, int threads) {
-    if (threads > 1 && C->njobs >= 4096) {
-        FillSlice f[MAX_THREADS];
-        for (int t = 0; t < threads; t++) f[t] = (FillSlice){C, C->njobs * t / threads, C->njobs * (t + 1) / threads};
-        run_threads(fill_main, f, sizeof(FillSlice), threads);
-    } else
-        fill_leaves(C, 0, C->njobs);
-    C->njobs = 0;
 }
 
 /* ---- optimal collapse to 8-wide nodes (Ylitie, Karras, Laine 2017, sec. 3.1) -------
@@ -748,9 +666,8 @@ typedef struct {
     int8_t split[WIDE + 1]; /* j >= 2: slots given to the left child, 0: use j - 1 slots; j = 1: 1 leaf, 0 node */
 } Dp;
 
-/* dp of the nodes [lo, hi), whose children are inside it or done before. */
-static void dp_compute(const Builder *B, const Node2 *N, int64_t lo, int64_t hi, Dp *dp) {
-    for (int64_t n = hi - 1; n >= lo; n--) { /* children have larger indices than parents */
+static void dp_compute(const Builder *B, const Node2 *N, int64_t nn, Dp *dp) {
+    for (int64_t n = nn - 1; n >= 0; n--) { /* children have larger indices than parents */
         const Node2 *x = &N[n];
         Dp *d = &dp[n];
         double area = box_area(&x->box);
@@ -779,37 +696,6 @@ static void dp_compute(const Builder *B, const Node2 *N, int64_t lo, int64_t hi,
             else { d->cost[j] = dist[j]; d->split[j] = arg[j]; }
         }
     }
-}
-
-/* The dp on `threads` threads: the subtrees of build_bvh2's parallel phase (each a node range
- * closed under children) across the threads, then the serial top levels above them. Each
- * node's costs are a function of its children's alone: the same values in any order. */
-typedef struct {
-    const Builder *B;
-    Dp *dp;
-    int64_t *next; /* shared: the next subtree to take */
-} DpWorker;
-
-static void *dp_main(void *arg) {
-    DpWorker *w = (DpWorker *)arg;
-    const Builder *B = w->B;
-    for (;;) {
-        int64_t k = __atomic_fetch_add(w->next, 1, __ATOMIC_RELAXED);
-        if (k >= B->nsub) break;
-        dp_compute(B, B->nodes, B->sub_lo[k], B->sub_hi[k], w->dp);
-    }
-    return NULL;
-}
-
-static void dp_all(const Builder *B, Dp *dp, int threads) {
-    if (threads > 1 && B->nsub > 0) {
-        DpWorker w[MAX_THREADS];
-        int64_t next = 0;
-        for (int t = 0; t < threads; t++) w[t] = (DpWorker){B, dp, &next};
-        run_threads(dp_main, w, sizeof(DpWorker), threads);
-    } else
-        for (int64_t k = 0; k < B->nsub; k++) dp_compute(B, B->nodes, B->sub_lo[k], B->sub_hi[k], dp);
-    dp_compute(B, B->nodes, 0, B->nserial, dp);
 }
 
 /* The BVH2 nodes that become the children of n's wide node when n may use k slots. */
@@ -869,119 +755,73 @@ static int32_t collapse(Collapse *C, const Dp *dp, int32_t n2, int depth) {
     return (int32_t)idx;
 }
 
-/* The box of ref i of the tree (and its primitive). */
-static void ref_box(const Collapse *C, int64_t i, Ref *r) {
-    r->prim = (int32_t)i;
-    if (C->kind == 0 && C->prim_of) {
-        r->prim = C->prim_of[i];
-    }
-    if (C->kind == 0 && r->prim < 0) {
-        const int64_t q = ~(int64_t)r->prim;
-        const float *a = C->tris + (int64_t)C->pairs[2 * q] * 9, *b = C->tris + (int64_t)C->pairs[2 * q + 1] * 9;
-        for (int k = 0; k < 3; k++) {  /* the four corners p0 p1 p2 (triangle a) and p3 */
-            float lo = a[k], hi = a[k];
-            for (int c = 1; c < 4; c++) {
-                float x = c < 3 ? a[3 * c + k] : b[6 + k];
-                if (x < lo) lo = x;
-                if (x > hi) hi = x;
-            }
-            r->lo[k] = lo;
-            r->hi[k] = hi;
-        }
-    } else if (C->kind == 0) {
-        const float *v = C->tris + (int64_t)r->prim * 9;
-        for (int a = 0; a < 3; a++) {
-            float lo = v[a], hi = v[a];
-            if (v[3 + a] < lo) lo = v[3 + a];
-            if (v[3 + a] > hi) hi = v[3 + a];
-            if (v[6 + a] < lo) lo = v[6 + a];
-            if (v[6 + a] > hi) hi = v[6 + a];
-            r->lo[a] = lo;
-            r->hi[a] = hi;
-        }
-    } else {
-        const float *s = C->sph + i * 4;
-        float rad = fabsf(s[3]);
-        if (C->sph_box) {  /* given (an ellipsoid's exact box), already rounded outward */
-            for (int a = 0; a < 3; a++) {
-                r->lo[a] = C->sph_box[i * 6 + a];
-                r->hi[a] = C->sph_box[i * 6 + 3 + a];
-            }
-        } else
-        for (int a = 0; a < 3; a++) {
-            /* round outward: the box must contain the float sphere */
-            r->lo[a] = nextafterf(s[a] - rad, -INFINITY);
-            r->hi[a] = nextafterf(s[a] + rad, INFINITY);
-        }
-    }
-}
-
-typedef struct {
-    const Collapse *C;
-    Ref *refs;
-    int64_t lo, hi;
-} RefSlice;
-
-static void *ref_main(void *arg) {
-    RefSlice *s = (RefSlice *)arg;
-    for (int64_t i = s->lo; i < s->hi; i++) ref_box(s->C, i, &s->refs[i]);
-    return NULL;
-}
-
 /* Build one tree (triangles or spheres) and append it; returns its root ref and box. */
-#ifdef BUILD_PHASE_TIMES
-#include <stdio.h>
-#include <time.h>
-static double phase_now(void) { struct timespec t; clock_gettime(CLOCK_MONOTONIC, &t); return t.tv_sec + 1e-9 * t.tv_nsec; }
-#define PHASE(name) do { double t_ = phase_now(); fprintf(stderr, "phase %-8s %.3f s\n", name, t_ - phase_t); phase_t = t_; } while (0)
-#else
-#define PHASE(name) do { } while (0)
-#endif
-
-static void free_subtrees(Builder *B) {
-    free(B->sub_lo);
-    free(B->sub_hi);
-    B->sub_lo = B->sub_hi = NULL;
-    B->nsub = 0;
-}
-
 static int build_tree(Collapse *C, int64_t n, int32_t *root_ref, Box *root_box, int64_t *bvh2_nodes, int threads) {
     Builder *B = C->B;
-#ifdef BUILD_PHASE_TIMES
-    double phase_t = phase_now();
-#endif
     B->refs = (Ref *)malloc((size_t)n * sizeof(Ref));
     if (!B->refs) return -1;
-    {
-        RefSlice sl[MAX_THREADS];
-        const int nt = n >= PAR_BIN_MIN ? threads : 1;
-        for (int t = 0; t < nt; t++) sl[t] = (RefSlice){C, B->refs, n * t / nt, n * (t + 1) / nt};
-        run_threads(ref_main, sl, sizeof(RefSlice), nt);
+    for (int64_t i = 0; i < n; i++) {
+        Ref *r = &B->refs[i];
+        r->prim = (int32_t)i;
+        if (C->kind == 0 && C->prim_of) {
+            r->prim = C->prim_of[i];
+        }
+        if (C->kind == 0 && r->prim < 0) {
+            const int64_t q = ~(int64_t)r->prim;
+            const float *a = C->tris + (int64_t)C->pairs[2 * q] * 9, *b = C->tris + (int64_t)C->pairs[2 * q + 1] * 9;
+            for (int k = 0; k < 3; k++) {  /* the four corners p0 p1 p2 (triangle a) and p3 */
+                float lo = a[k], hi = a[k];
+                for (int c = 1; c < 4; c++) {
+                    float x = c < 3 ? a[3 * c + k] : b[6 + k];
+                    if (x < lo) lo = x;
+                    if (x > hi) hi = x;
+                }
+                r->lo[k] = lo;
+                r->hi[k] = hi;
+            }
+        } else if (C->kind == 0) {
+            const float *v = C->tris + (int64_t)r->prim * 9;
+            for (int a = 0; a < 3; a++) {
+                float lo = v[a], hi = v[a];
+                if (v[3 + a] < lo) lo = v[3 + a];
+                if (v[3 + a] > hi) hi = v[3 + a];
+                if (v[6 + a] < lo) lo = v[6 + a];
+                if (v[6 + a] > hi) hi = v[6 + a];
+                r->lo[a] = lo;
+                r->hi[a] = hi;
+            }
+        } else {
+            const float *s = C->sph + i * 4;
+            float rad = fabsf(s[3]);
+            if (C->sph_box) {  /* given (an ellipsoid's exact box), already rounded outward */
+                for (int a = 0; a < 3; a++) {
+                    r->lo[a] = C->sph_box[i * 6 + a];
+                    r->hi[a] = C->sph_box[i * 6 + 3 + a];
+                }
+            } else
+            for (int a = 0; a < 3; a++) {
+                /* round outward: the box must contain the float sphere */
+                r->lo[a] = nextafterf(s[a] - rad, -INFINITY);
+                r->hi[a] = nextafterf(s[a] + rad, INFINITY);
+            }
+        }
     }
-    PHASE("refs");
     B->nnodes = 0;
     B->depth_seen = 0;
     const int max_leaf = B->max_leaf;
     if (n <= B->small_tree && n > B->max_leaf) B->max_leaf = (int)n;
     B->par_each = n > B->small_tree;
-    B->nsub = 0;
     int rc = build_bvh2(B, n, threads);
-    if (rc < 0) { B->max_leaf = max_leaf; free_subtrees(B); return -1; }
-    PHASE("bvh2");
+    if (rc < 0) { B->max_leaf = max_leaf; return -1; }
     *bvh2_nodes += B->nnodes;
     *root_box = B->nodes[0].box;
     Dp *dp = (Dp *)malloc((size_t)B->nnodes * sizeof(Dp));
-    if (!dp) { B->max_leaf = max_leaf; free_subtrees(B); return -1; }
-    dp_all(B, dp, threads);
-    free_subtrees(B);
-    PHASE("dp");
+    if (!dp) { B->max_leaf = max_leaf; return -1; }
+    dp_compute(B, B->nodes, B->nnodes, dp);
     B->max_leaf = max_leaf;
     if (dp_is_leaf(B->nodes, dp, 0)) *root_ref = emit_leaf(C, &B->nodes[0]);
     else *root_ref = collapse(C, dp, 0, 0);
-    PHASE("collapse");
     free(dp);
-    if (!C->error) fill_packets(C, threads);
-    PHASE("packets");
     free(B->refs);
     B->refs = NULL;
     return C->error ? -1 : 0;
@@ -1126,8 +966,6 @@ static PyObject *py_build(PyObject *self, PyObject *args, PyObject *kw) {
 
     free(B.nodes);
     free(B.refs);
-    free_subtrees(&B);
-    free(C.jobs);
     free(prim_of);
     PyBuffer_Release(&tv);
     PyBuffer_Release(&sv);
