@@ -47,16 +47,18 @@ import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-from rich.table import Table
 
 from .cli_denoise import denoise as denoise_command
 from .logging_setup import configure_logging
 from .settings import Settings, without_password
+
+# rich's progress bars and tables (~15 ms of imports) are imported by the commands that show them
+if TYPE_CHECKING:
+    from rich.table import Table
 
 startup_timeline.mark("cli: imports done")
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="clfarm: a distributed OpenCL render farm.")
@@ -258,6 +260,8 @@ def _submit(
 def _watch(client, job_id: str, quiet: bool = False) -> dict:
     """Follow the job's events with a tile progress bar (a sequence's: also frames done / total
     and the current frame's tiles); returns the final job."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
     from .cli_frames import FrameBars
 
     with Progress(
@@ -407,6 +411,8 @@ def status(
             if as_json:
                 out.print_json(json.dumps(page))
                 return
+            from rich.table import Table
+
             table = Table("id", "name", "state", "priority", "tiles", "error")
             for j in page["jobs"]:
                 c = j["counts"]
@@ -637,9 +643,11 @@ def workers(ctx: typer.Context, as_json: bool = typer.Option(False, "--json")):
         out.print(workers_table(rows))
 
 
-def workers_table(rows: list[dict], now: float | None = None) -> Table:
+def workers_table(rows: list[dict], now: float | None = None) -> "Table":
     """The workers as a table that fits 80 columns (long ids and tags are cut with an ellipsis; the device is in --json)."""
     import time
+
+    from rich.table import Table
 
     now = time.time() if now is None else now
     table = Table(pad_edge=False, box=None)
@@ -891,6 +899,8 @@ def _render_in_process(settings: Settings, scene, output: Path, preview: Path | 
     assets.keep_prefetched(mesh_files(scene))
     assets.prefetch_meshes(mesh_files(scene))
     with startup_gc.paused():
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
         from worker.bvh_sharing import DirectoryBvhShare
         from worker.render import render_frame
 
