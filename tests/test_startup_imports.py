@@ -17,10 +17,8 @@ def test_the_cli_imports_neither_pydantic_settings_nor_the_scene_models():
     """`import service.cli` (every command's start-up) loads the settings and the scene's limits only:
     pydantic-settings (~60 ms) is not used at all, and the scene models with numpy (~0.13 s) and rich's progress
     bars (~15 ms) come with the commands that use them."""
-    code = (
-        "import sys, service.cli; "
-        "print(sorted(m for m in ('pydantic_settings', 'numpy', 'service.scene.scene', 'service.scene.shapes', 'rich.progress') if m in sys.modules))"
-    )
+    unwanted = ("pydantic_settings", "numpy", "service.scene.scene", "service.scene.shapes", "rich.progress")
+    code = f"import sys, service.cli; print(sorted(m for m in {unwanted!r} if m in sys.modules))"
     r = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, env={"PYTHONPATH": str(REPO)})
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "[]"
