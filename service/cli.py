@@ -47,16 +47,18 @@ import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-from rich.table import Table
 
 from .cli_denoise import denoise as denoise_command
 from .logging_setup import configure_logging
 from .settings import Settings, without_password
+
+# rich's progress bars and tables (~15 ms of imports) are imported by the commands that show them
+if TYPE_CHECKING:
+    from rich.table import Table
 
 startup_timeline.mark("cli: imports done")
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="clfarm: a distributed OpenCL render farm.")
@@ -258,6 +260,8 @@ def _submit(
 def _watch(client, job_id: str, quiet: bool = False) -> dict:
     """Follow the job's events with a tile progress bar (a sequence's: also frames done / total
     and the current frame's tiles); returns the final job."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
     from .cli_frames import FrameBars
 
     with Progress(
@@ -407,6 +411,8 @@ def status(
             if as_json:
                 out.print_json(json.dumps(page))
                 return
+            from rich.table import Table
+
             table = Table("id", "name", "state", "priority", "tiles", "error")
             for j in page["jobs"]:
                 c = j["counts"]
@@ -637,9 +643,11 @@ def workers(ctx: typer.Context, as_json: bool = typer.Option(False, "--json")):
         out.print(workers_table(rows))
 
 
-def workers_table(rows: list[dict], now: float | None = None) -> Table:
+def workers_table(rows: list[dict], now: float | None = None) -> "Table":
     """The workers as a table that fits 80 columns (long ids and tags are cut with an ellipsis; the device is in --json)."""
     import time
+
+    from rich.table import Table
 
     now = time.time() if now is None else now
     table = Table(pad_edge=False, box=None)
@@ -890,14 +898,17 @@ def _render_in_process(settings: Settings, scene, output: Path, preview: Path | 
     # the guessed meshes the scene names load on (more start only now: a guess missed them), others are let go
     assets.keep_prefetched(mesh_files(scene))
     assets.prefetch_meshes(mesh_files(scene))
-    from worker.bvh_sharing import DirectoryBvhShare
-    from worker.render import render_frame
+    with startup_gc.paused():
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from . import __version__
-    from .imaging.exr import write_frame
-    from .imaging.preview import write_png
-    from .output_files import OutputPathError
-    from .scene import tile_grid
+        from worker.bvh_sharing import DirectoryBvhShare
+        from worker.render import render_frame
+
+        from . import __version__
+        from .imaging.exr import write_frame
+        from .imaging.preview import write_png
+        from .output_files import OutputPathError
+        from .scene import tile_grid
 
     startup_timeline.mark("worker imported")
     total = len(tile_grid(scene.film))
@@ -1043,19 +1054,26 @@ def _render(
     allow_outside: bool,
 ) -> None:
     from .output_files import check_writable
-    from .scene import validate_scene
-    from .scene.frame_document import frame_document
     from .scene_files import apply_overrides, check_named_files, load_scene_file
 
     data = apply_overrides(load_scene_file(scene), spp)
     startup_timeline.mark("scene file read")
-    # the device opens and the last render's programs build from here, while the scene is checked
-    head_start = _InProcessHeadStart() if in_process else None
-    data = frame_document(data, frame, settings.limits)  # frame K as a still scene; every path below renders stills
-    if head_start is not None:
-        head_start.begin_with(data, scene.parent, allow_outside)
-    # A bad scene, or a file it names that is missing or outside its folder, fails here, before any farm starts.
-    validated = validate_scene(data, settings.limits)
+    # the device opens and the last render's programs build from here, while the scene is checked; the
+    # scene models (service.scene: ~0.07 s of imports, the GIL held) are imported only after the head
+    # start's threads have started, so that PoCL's builds and the mesh files' parse run beside them
+    # (the collector paused meanwhile: what these imports and the validator build lives as long as the process)
+    with startup_gc.paused():
+        head_start = _InProcessHeadStart() if in_process else None
+        if frame is not None:  # frame K as a still scene (validated; without --frame the document is one); every path below renders stills
+            from .scene.frame_document import frame_document
+
+            data = frame_document(data, frame, settings.limits)
+        if head_start is not None:
+            head_start.begin_with(data, scene.parent, allow_outside)
+        from .scene import validate_scene
+
+        # A bad scene, or a file it names that is missing or outside its folder, fails here, before any farm starts.
+        validated = validate_scene(data, settings.limits)
     startup_timeline.mark("scene validated")
     check_named_files(validated, scene.parent, allow_outside=allow_outside)
     # and the files it writes, before a render that could take minutes is lost at its end
