@@ -42,6 +42,7 @@ from . import startup_gc  # isort: split
 
 import contextlib
 import json
+import re
 import signal
 import tempfile
 import time
@@ -112,7 +113,13 @@ def _settings_error(e: ValueError) -> str:
     from pydantic import ValidationError
 
     if not isinstance(e, ValidationError):
-        return str(e)
+        # pydantic-settings' SettingsError: 'error parsing value for field "limits" from source "EnvSettingsSource"'
+        # (a model-typed field's variable is JSON): name the variable and its text
+        field = re.search(r'error parsing value for field "(\w+)" from source "EnvSettingsSource"', str(e))
+        if field is None:
+            return str(e)
+        var = f"CLFARM_{field.group(1).upper()}"
+        return f"{var}: {os.environ.get(var, '')!r} is not JSON (the field {field.group(1)!r} takes a JSON value)"
     return "; ".join(f"CLFARM_{'_'.join(map(str, err['loc'])).upper()}: {err['msg']}" for err in e.errors())
 
 

@@ -1,10 +1,8 @@
-"""All settings of clfarm, in one pydantic class.
+"""All settings of clfarm, in one pydantic-settings class.
 
 Every field reads from an environment variable named ``CLFARM_<FIELD>``
-(``CLFARM_URL``, ``CLFARM_REDIS_URL``, ``CLFARM_TOKEN``, ``CLFARM_DATA``, ...;
-case-insensitive; a model-typed field such as ``limits`` as JSON: service/environment_values.py,
-pydantic-settings' environment source without its import);
-command-line flags (the class's keyword arguments) override them. Scene size limits are
+(``CLFARM_URL``, ``CLFARM_REDIS_URL``, ``CLFARM_TOKEN``, ``CLFARM_DATA``, ...);
+command-line flags override them. Scene size limits are
 ``CLFARM_LIMIT_<NAME>`` (``CLFARM_LIMIT_MAX_SPP=4096``).
 """
 
@@ -14,9 +12,9 @@ import os
 from functools import lru_cache
 from pathlib import Path
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import Field, ValidationError, field_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from .environment_values import environment_values
 from .scene.limits import Limits
 
 
@@ -30,12 +28,8 @@ def _default_cache_dir() -> Path:
     return Path(base) / "clfarm"
 
 
-ENV_PREFIX = "CLFARM_"
-
-
-class Settings(BaseModel):
-    # (what pydantic-settings' BaseSettings configured: defaults validated too, unknown names ignored)
-    model_config = ConfigDict(extra="ignore", validate_default=True, arbitrary_types_allowed=True)
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="CLFARM_", extra="ignore")
 
     # -- where the farm is -----------------------------------------------------------
     url: str | None = Field(default=None, description="API base URL of a running farm, e.g. http://farm:8000")
@@ -225,8 +219,7 @@ class Settings(BaseModel):
         return value
 
     def __init__(self, **values):
-        # the keyword arguments win over the environment (a flag over its CLFARM_* variable)
-        super().__init__(**{**environment_values(type(self).model_fields, ENV_PREFIX), **values})
+        super().__init__(**values)
         overrides = {}
         for name in Limits.model_fields:
             raw = os.environ.get(f"CLFARM_LIMIT_{name.upper()}")

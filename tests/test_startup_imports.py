@@ -1,5 +1,5 @@
 """What `clfarm`'s start-up imports (each command's, before it runs): the settings and the scene's
-limits, not pydantic-settings nor the scene models (service/environment_values.py, service/scene/__init__.py)."""
+limits, not the scene models (service/scene/__init__.py)."""
 
 from __future__ import annotations
 
@@ -13,11 +13,10 @@ import pytest
 REPO = Path(__file__).resolve().parent.parent
 
 
-def test_the_cli_imports_neither_pydantic_settings_nor_the_scene_models():
+def test_the_cli_does_not_import_the_scene_models():
     """`import service.cli` (every command's start-up) loads the settings and the scene's limits only:
-    pydantic-settings (~60 ms) is not used at all, and the scene models with numpy (~0.13 s) and rich's progress
-    bars (~15 ms) come with the commands that use them."""
-    unwanted = ("pydantic_settings", "numpy", "service.scene.scene", "service.scene.shapes", "rich.progress")
+    the scene models with numpy (~0.13 s) and rich's progress bars (~15 ms) come with the commands that use them."""
+    unwanted = ("numpy", "service.scene.scene", "service.scene.shapes", "rich.progress")
     code = f"import sys, service.cli; print(sorted(m for m in {unwanted!r} if m in sys.modules))"
     r = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, env={"PYTHONPATH": str(REPO)})
     assert r.returncode == 0, r.stderr
