@@ -127,7 +127,8 @@ static int count_lines(const unsigned char *buf, Py_ssize_t len, counts_t *c) {
     while (p < end) {
         const unsigned char *nl = memchr(p, '\n', (size_t)(end - p));
         const unsigned char *eol = nl ? nl : end;
-        if (eol > p && is_ws(p[0])) return -1; /* an indented line */
+        /* an indented line (a CRLF file's empty line, a lone \r, is none) */
+        if (eol > p && is_ws(p[0]) && !(p[0] == '\r' && eol == p + 1)) return -1;
         switch (line_kind(p, end)) {
         case V: c->v++; break;
         case VT: c->vt++; break;

@@ -13,8 +13,11 @@ relative to the elements defined so far, polygons fan-triangulated). A binary PL
 with polygons of several sizes or other list properties is walked record by
 record (each list at its own length; its corners gathered at once), and so is
 an ASCII PLY, as the stream of numbers it is, once its face lines have been
-checked to hold the corners they claim. The rest (OBJ mixing corner layouts,
-indented lines or line continuations) goes through trimesh.
+checked to hold the corners they claim. An OBJ's byte order mark is dropped, and
+``#`` comments after data, indented lines and ``\\`` continuations are made plain
+(`_obj_plain`, line numbers kept) before the scanners read it; the rest (OBJ mixing
+corner layouts) goes through trimesh. An OBJ error names the line (``line 12
+('f 1 2 9'): a corner's vertex index is out of range``).
 
 Polygons are triangulated by the loader; vertex normals are kept when the
 file has them (smooth shading) and dropped otherwise (flat shading from the
@@ -252,7 +255,8 @@ def _obj_lines(data: bytes):
         "vn": (c0 == ord("v")) & (c1 == ord("n")) & sp2,
         "f": (c0 == ord("f")) & sp1,
     }
-    if (_WS[c0] & (ends > starts)).any() or (buf == ord("\\")).any():
+    blank_crlf = (c0 == 13) & (ends == starts + 1)  # a CRLF file's empty line (3ds Max writes them): not indented
+    if (_WS[c0] & (ends > starts) & ~blank_crlf).any() or (buf == ord("\\")).any():
         raise _Unsupported  # indented lines or line continuations: the general reader
     return buf, starts, ends, kinds
 
@@ -295,9 +299,77 @@ def _obj_vectors(buf, starts, ends, mask, skip: int, width: int, what: str) -> n
 
 
 def _obj_fast(data: bytes, max_triangles: int | None = None) -> MeshData:
+    if data.startswith(_BOM):  # (Windows tools write one; it hid the first line's ``v``)
+        data = data[3:]
     scanned = _obj_scan_c(data, max_triangles=max_triangles)
+    if scanned is None:  # not the plain layout (or no scanner): made plain where it can be, then read
+        plain = _obj_plain(data)
+        if plain is not data:
+            data, scanned = plain, _obj_scan_c(plain, max_triangles=max_triangles)
     v, vt, vn, idx, corners = scanned if scanned is not None else _obj_scan_numpy(data)
-    return _obj_mesh(v, vt, vn, idx, corners)
+    if not np.all(np.isfinite(v)):
+        raise MeshFileError(f"{_obj_line(data, 'v', int(np.flatnonzero(~np.isfinite(v).all(1))[0]))}: a vertex coordinate is non-finite (nan or inf)")
+    try:
+        mesh = _obj_mesh(v, vt, vn, idx, corners)
+    except _BadCorner as e:
+        raise MeshFileError(
+            f"{_obj_line(data, 'f', e.face)}: a corner's {e.what} index is out of range (the file has {e.have}; "
+            "OBJ indices count from 1, negative ones back from the last defined)"
+        ) from None
+    return mesh
+
+
+_BOM = b"\xef\xbb\xbf"
+
+
+def _obj_plain(data: bytes) -> bytes:
+    """The file in the plain layout the scanners read, each line where it was (errors name the file's
+    lines), or ``data`` itself where it is plain already: ``#`` comments after data dropped, indented
+    lines unindented and ``\\`` line continuations joined (a continued line onto its last physical
+    line, the lines it came from left empty). Mitsuba 3 reads trailing comments and indentation too;
+    it does not join continuations. (Only files the C scanner leaves come here: a Python pass.)"""
+    indented = data[:1] in (b" ", b"\t") or b"\n " in data or b"\n\t" in data
+    trailing_comment = any(data.find(ws + b"#") >= 0 for ws in (b" ", b"\t")) or (data.find(b"#", 1) >= 0 and _comment_after_data(data))
+    if not (indented or trailing_comment or b"\\" in data):
+        return data
+    out, pending, held = [], b"", 0
+    for line in data.split(b"\n"):
+        core = line.split(b"#", 1)[0].strip()
+        if core.endswith(b"\\"):
+            pending += core[:-1] + b" "
+            held += 1
+            continue
+        out += [b""] * held + [pending + core]
+        pending, held = b"", 0
+    if held:
+        out += [b""] * (held - 1) + [pending]
+    return b"\n".join(out)
+
+
+def _comment_after_data(data: bytes) -> bool:
+    """Whether a ``#`` stands after other bytes on its line (``v 1 2 3#c``), not only at line starts."""
+    at = data.find(b"#", 1)
+    while at >= 0:
+        if data[at - 1 : at] != b"\n":
+            return True
+        at = data.find(b"#", at + 1)
+    return False
+
+
+def _obj_line(data: bytes, kind: str, n: int) -> str:
+    """'line L (`text`)' of the ``n``-th (0-based) line of ``kind`` ('v', 'f', …) of a plain OBJ file."""
+    buf, starts, ends, kinds = _obj_lines(data)
+    row = int(np.flatnonzero(kinds[kind])[n])
+    text = bytes(buf[starts[row] : ends[row]]).decode("utf-8", "replace").strip()
+    return f"line {row + 1} ({text[:60]!r})"
+
+
+class _BadCorner(Exception):
+    """A face corner that refers past the file's v, vt or vn lines (`_obj_fast` names its line)."""
+
+    def __init__(self, face: int, what: str, have: str):
+        super().__init__(what)
+        self.face, self.what, self.have = face, what, have
 
 
 # Files from this size on are scanned as two parts at once (cut at a line start), each on a
@@ -370,7 +442,7 @@ def _obj_scan_numpy(data: bytes):
     arr = np.frombuffer(body, np.uint8)
     ts, corners = _per_line_tokens(body, n_f)
     if (corners < 3).any():
-        raise MeshFileError("the mesh file has faces with fewer than 3 vertices")
+        raise MeshFileError(f"{_obj_line(data, 'f', int(np.flatnonzero(corners < 3)[0]))}: a face with fewer than 3 vertices")
     slash = np.flatnonzero(arr == ord("/"))
     per_token = np.bincount(np.searchsorted(ts, slash, side="right") - 1, minlength=len(ts))
     k = int(per_token[0]) + 1 if len(ts) else 1
@@ -393,8 +465,13 @@ def _obj_mesh(v, vt, vn, idx, corners) -> MeshData:
     """The mesh of scanned OBJ arrays: indices checked, polygons fan-triangulated."""
     n_f, k = len(corners), idx.shape[1]
     vi = idx[:, 0]
-    if vi.min() < 0 or vi.max() >= len(v):
-        raise MeshFileError("the mesh file has face indices out of range")
+    face_of = np.cumsum(corners)  # (a corner's face: searchsorted of its row, side right)
+    for j, (name, have) in enumerate((("vertex", len(v)), ("texture coordinate", len(vt)), ("normal", len(vn)))[:k]):
+        col = idx[:, j]
+        # -1: a field left empty or 0 (v//n's middle one: absent; a vertex's 0 is refused)
+        bad = np.flatnonzero((col >= have) | (col < (0 if j == 0 else -1)))
+        if len(bad):
+            raise _BadCorner(int(np.searchsorted(face_of, bad[0], side="right")), name, f"{have} {('v', 'vt', 'vn')[j]} lines")
     # fan-triangulate each polygon: (c0, ci, ci+1)
     first = np.cumsum(corners) - corners
     n_tri = corners - 2

@@ -1,0 +1,253 @@
+"""Mesh and scene files as real exporters write them: Blender, Maya, 3ds Max, MeshLab, ZBrush, Houdini,
+scanner software (OBJ, PLY), Sketchfab, three.js and gltf-transform (glTF/GLB). Each file is written here
+by code with its exporter's quirks, from polygons whose triangles, areas, bounds, normals and uvs the test
+computes by brute force (one loop per polygon corner), and loads to those; what clfarm leaves out is a
+warning naming the line, what it cannot read an error naming it (docs/import.md, "Mesh files")."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from service.scene import meshfile
+from service.scene.meshfile import MeshFileError, load_mesh
+
+# ---- the geometry every exporter writes -------------------------------------------------
+
+
+def polygons(seed: int = 5):
+    """A 4×3 grid of bent convex quads, a convex pentagon and a triangle: (positions (n, 3), normals (n, 3),
+    uvs (n, 2), polygons as lists of vertex indices)."""
+    rng = np.random.default_rng(seed)
+    xs, ys = np.linspace(-1.0, 2.0, 5), np.linspace(0.0, 1.5, 4)
+    v = np.array([[x, y, 0.05 * rng.normal()] for y in ys for x in xs])
+    polys = [[r * 5 + c, r * 5 + c + 1, (r + 1) * 5 + c + 1, (r + 1) * 5 + c] for r in range(3) for c in range(4)]
+    angles = np.linspace(0.0, 2 * np.pi, 6)[:-1]
+    pent = np.stack([3.0 + 0.5 * np.cos(angles), 0.5 + 0.5 * np.sin(angles), np.full(5, 0.25)], 1)
+    polys.append(list(range(len(v), len(v) + 5)))
+    v = np.concatenate([v, pent, [[-2.0, 0.0, 1.0], [-1.5, 0.0, 1.0], [-2.0, 0.5, 1.5]]])
+    polys.append([len(v) - 3, len(v) - 2, len(v) - 1])
+    n = rng.normal(size=v.shape) + [0.0, 0.0, 3.0]
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    uv = rng.uniform(0.0, 1.0, (len(v), 2))
+    return v, n, uv, polys
+
+
+def fan_corners(v, n, uv, polys) -> np.ndarray:
+    """The reference: each polygon's fan triangles from its first corner, one row per triangle of its
+    corners' positions, normals and uvs (a loop per corner, no meshfile code), in a canonical order."""
+    rows = []
+    for poly in polys:
+        for i in range(1, len(poly) - 1):
+            tri = (poly[0], poly[i], poly[i + 1])
+            row = [c for k in tri for c in v[k]]
+            row += [c for k in tri for c in n[k]] if n is not None else []
+            row += [c for k in tri for c in uv[k]] if uv is not None else []
+            rows.append(row)
+    return _canonical(np.array(rows))
+
+
+def loaded_corners(mesh, normals: bool, uvs: bool) -> np.ndarray:
+    cols = [mesh.vertices[mesh.faces].reshape(len(mesh.faces), -1)]
+    if normals:
+        cols.append(mesh.normals[mesh.faces].reshape(len(mesh.faces), -1))
+    if uvs:
+        cols.append(mesh.uvs[mesh.faces].reshape(len(mesh.faces), -1))
+    return _canonical(np.concatenate(cols, 1))
+
+
+def _canonical(rows: np.ndarray) -> np.ndarray:
+    rows = np.round(rows, 5)
+    return rows[np.lexsort(rows.T[::-1])]
+
+
+def area(vertices: np.ndarray, faces: np.ndarray) -> float:
+    p = vertices[faces]
+    return float(0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1).sum())
+
+
+def reference_area(v, polys) -> float:
+    """Half the length of each polygon's Newell vector area (exact for planar convex polygons; the bent quads:
+    their two fan triangles' areas, computed the same way)."""
+    total = 0.0
+    for poly in polys:
+        for i in range(1, len(poly) - 1):
+            a, b, c = v[poly[0]], v[poly[i]], v[poly[i + 1]]
+            total += 0.5 * float(np.linalg.norm(np.cross(b - a, c - a)))
+    return total
+
+
+def f6(x: float) -> str:
+    return f"{x:.6f}"
+
+
+# ---- OBJ as each exporter writes it -----------------------------------------------------
+
+
+def blender_obj(v, n, uv, polys) -> bytes:
+    """Blender 4.x: a header comment, ``mtllib`` with a space in the name, ``o`` objects, 4-digit normals,
+    ``s 0`` / ``s 1``, ``usemtl`` switching inside an object, v/t/n corners, attributes deduplicated."""
+    out = ["# Blender 4.1.0", "# www.blender.org", "mtllib my scene.mtl", "o Grid"]
+    out += [f"v {f6(a)} {f6(b)} {f6(c)}" for a, b, c in v]
+    out += [f"vn {a:.4f} {b:.4f} {c:.4f}" for a, b, c in np.round(n, 4)]
+    out += [f"vt {f6(a)} {f6(b)}" for a, b in uv]
+    out += ["s 0", "usemtl Material.001"]
+    for k, poly in enumerate(polys):
+        if k == 6:
+            out += ["usemtl Material.002", "s 1"]
+        if k == len(polys) - 1:
+            out += ["o Triangle", "usemtl Material.001"]
+        out.append("f " + " ".join(f"{i + 1}/{i + 1}/{i + 1}" for i in poly))
+    return ("\n".join(out) + "\n").encode()
+
+
+def maya_obj(v, n, uv, polys) -> bytes:
+    """Maya: ``g default`` before the data, ``s off``, a named group with ``usemtl initialShadingGroup``,
+    and attributes written per corner (every corner its own vt and vn, indexed separately)."""
+    out = ["# This file uses centimeters as units for non-parametric coordinates.", "", "mtllib pCube1.mtl", "g default"]
+    out += [f"v {f6(a)} {f6(b)} {f6(c)}" for a, b, c in v]
+    corner_uv = [uv[i] for poly in polys for i in poly]
+    corner_n = [n[i] for poly in polys for i in poly]
+    out += [f"vt {f6(a)} {f6(b)}" for a, b in corner_uv]
+    out += [f"vn {f6(a)} {f6(b)} {f6(c)}" for a, b, c in corner_n]
+    out += ["s off", "g pCube1", "usemtl initialShadingGroup"]
+    at = 0
+    for poly in polys:
+        out.append("f " + " ".join(f"{i + 1}/{at + j + 1}/{at + j + 1}" for j, i in enumerate(poly)))
+        at += len(poly)
+    return ("\n".join(out) + "\n").encode()
+
+
+def max_obj(v, n, uv, polys) -> bytes:
+    """3ds Max: CRLF lines, comment blocks with counts, two spaces after ``v``, three-component ``vt u v w``,
+    ``s 2`` groups, a trailing space after each face."""
+    out = ["# 3ds Max Wavefront OBJ Exporter v0.97b - (c)2007 guruware", "# File Created: 18.12.2026 07:00:00", "", "mtllib Box.mtl"]
+    out += ["", "#", "# object Box001", "#", ""]
+    out += [f"v  {f6(a)} {f6(b)} {f6(c)}" for a, b, c in v] + [f"# {len(v)} vertices", ""]
+    out += [f"vn {f6(a)} {f6(b)} {f6(c)}" for a, b, c in n] + [f"# {len(n)} vertex normals", ""]
+    out += [f"vt {f6(a)} {f6(b)} 0.000000" for a, b in uv] + [f"# {len(uv)} texture coords", ""]
+    out += ["g Box001", "usemtl 01___Default", "s 2"]
+    out += ["f " + " ".join(f"{i + 1}/{i + 1}/{i + 1}" for i in poly) + " " for poly in polys]
+    out += [f"# {len(polys)} polygons", ""]
+    return "\r\n".join(out).encode()
+
+
+def zbrush_obj(v, uv, polys) -> bytes:
+    """ZBrush: ``#MRGB`` polypaint comment blocks among the vertices, v/t corners, no normals."""
+    out = ["#ZBrush", "", "mtllib Dog.mtl", "usemtl defaultMat"]
+    for k, (a, b, c) in enumerate(v):
+        out.append(f"v {f6(a)} {f6(b)} {f6(c)}")
+        if k % 4 == 3:
+            out.append("#MRGB " + "ff808080" * 4)
+    out += [f"vt {f6(a)} {f6(b)}" for a, b in uv]
+    out += ["g Dog"]
+    out += ["f " + " ".join(f"{i + 1}/{i + 1}" for i in poly) for poly in polys]
+    return ("\n".join(out) + "\n").encode()
+
+
+def houdini_obj(v, polys) -> bytes:
+    """Houdini: an empty ``g`` line, empty groups, positions only, relative (negative) indices."""
+    out = ["# Houdini Geometry", "g", "g empty_group", "g piece0"]
+    out += [f"v {float(a)!r} {float(b)!r} {float(c)!r}" for a, b, c in v]
+    out += ["f " + " ".join(str(i - len(v)) for i in poly) for poly in polys]
+    out += ["g piece1", ""]
+    return "\n".join(out).encode()
+
+
+def meshlab_obj(v, n, polys) -> bytes:
+    """MeshLab: ``# Vertices:`` counts, each ``vn`` before its ``v``, vertex colours ``v x y z r g b``, v//n corners."""
+    out = ["####", "#", "# OBJ File Generated by Meshlab", "#", "####", f"# Vertices: {len(v)}", f"# Faces: {len(polys)}", "####"]
+    for (a, b, c), (p, q, r) in zip(v, n, strict=True):
+        out += [f"vn {f6(p)} {f6(q)} {f6(r)}", f"v {f6(a)} {f6(b)} {f6(c)} 0.752941 0.752941 0.752941"]
+    out += ["# 0 vertices, 0 vertices normals", ""]
+    out += ["f " + " ".join(f"{i + 1}//{i + 1}" for i in poly) for poly in polys]
+    return ("\n".join(out) + "\n").encode()
+
+
+def windows_tool_obj(v, n, uv, polys) -> bytes:
+    """A Windows tool / hand edit: a UTF-8 byte order mark, CRLF, tabs, indented lines, ``#`` comments after
+    data, exponents, ``v x y z w``, ``\\`` line continuations."""
+    out = ["\ufeff# exported", "o part # the only one"]
+    for k, (a, b, c) in enumerate(v):
+        out.append(f"v\t{a:.7e}\t{b:.7e}\t{c:.7e}" + ("\t1.0" if k % 2 else "") + ("  # corner" if k == 3 else ""))
+    out += [f"  vn {f6(a)} {f6(b)} {f6(c)}" for a, b, c in n]
+    out += [f"vt {f6(a)} {f6(b)}\t# uv" for a, b in uv]
+    for k, poly in enumerate(polys):
+        corners = [f"{i + 1}/{i + 1}/{i + 1}" for i in poly]
+        if k == 2:
+            out += ["f " + " ".join(corners[:2]) + " \\", "   " + " ".join(corners[2:])]
+        else:
+            out.append("f " + " ".join(corners) + ("  # a face" if k == 0 else ""))
+    return ("\r\n".join(out) + "\r\n").encode("utf-8")
+
+
+EXPORTERS = {
+    "blender": (lambda g: blender_obj(*g), True, True),
+    "maya": (lambda g: maya_obj(*g), True, True),
+    "3dsmax": (lambda g: max_obj(*g), True, True),
+    "zbrush": (lambda g: zbrush_obj(g[0], g[2], g[3]), False, True),
+    "houdini": (lambda g: houdini_obj(g[0], g[3]), False, False),
+    "meshlab": (lambda g: meshlab_obj(g[0], g[1], g[3]), True, False),
+    "windows": (lambda g: windows_tool_obj(*g), True, True),
+}
+
+
+@pytest.fixture(params=["c", "numpy"])
+def reader(request, monkeypatch):
+    """Each file read by the C scanner and by the numpy reader it falls back to (the extension not built)."""
+    if request.param == "numpy":
+        monkeypatch.setattr(meshfile, "_objscan", None)
+    return request.param
+
+
+@pytest.mark.parametrize("exporter", sorted(EXPORTERS))
+def test_obj_files_as_exporters_write_them_load_to_their_polygons(exporter, reader):
+    v, n, uv, polys = geometry = polygons()
+    write, has_n, has_uv = EXPORTERS[exporter]
+    data = write(geometry)
+    mesh = load_mesh(data, "obj")
+    assert len(mesh.faces) == sum(len(p) - 2 for p in polys)
+    assert (mesh.normals is not None) == has_n and (mesh.uvs is not None) == has_uv
+    n_ref = np.round(n, 4) if exporter == "blender" else n  # (Blender writes 4 digits)
+    np.testing.assert_allclose(
+        loaded_corners(mesh, has_n, has_uv), fan_corners(v, n_ref if has_n else None, uv if has_uv else None, polys), atol=2e-5
+    )
+    np.testing.assert_allclose(mesh.vertices[np.unique(mesh.faces)].min(0), v.min(0), atol=1e-6)
+    np.testing.assert_allclose(mesh.vertices[np.unique(mesh.faces)].max(0), v.max(0), atol=1e-6)
+    assert area(mesh.vertices, mesh.faces) == pytest.approx(reference_area(v, polys), rel=1e-6)
+
+
+@pytest.mark.parametrize(
+    "body, line, message",
+    [
+        ("v 0 0 0\nv nan 0 0\nv 1 1 0\nf 1 2 3\n", "line 2 ('v nan 0 0')", "non-finite"),
+        ("v 0 0 0\nv 1 0 0\nv 1 1 inf\nf 1 2 3\n", "line 3 ('v 1 1 inf')", "non-finite"),
+        ("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\n\nf 1 2 4\n", "line 6 ('f 1 2 4')", "vertex index is out of range (the file has 3 v lines"),
+        ("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 0 1 2\n", "line 4 ('f 0 1 2')", "vertex index is out of range"),
+        ("v 0 0 0\nv 1 0 0\nv 1 1 0\nf -4 -3 -2\n", "line 4 ('f -4 -3 -2')", "vertex index is out of range"),
+        ("v 0 0 0\nv 1 0 0\nv 1 1 0\nvt 0 0\nf 1/1 2/1 3/2\n", "line 5 ('f 1/1 2/1 3/2')", "texture coordinate index is out of range"),
+        ("v 0 0 0\nv 1 0 0\nv 1 1 0\nvn 0 0 1\nf 1//1 2//1 3//7\n", "line 5 ('f 1//1 2//1 3//7')", "normal index is out of range (the file has 1 vn lines"),
+        ("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\nf 1 2\n", "line 5 ('f 1 2')", "fewer than 3 vertices"),
+        ("\ufeffv 0 0 0\r\nv 1 0 0\r\nv 1 1 0\r\nf 1 2 5\r\n", "line 4 ('f 1 2 5')", "out of range"),
+        ("v 0 0 0 # a\nv 1 0 0\n  v 1 1 0\nf 1 2 \\\n 4\n", "line 5 ('f 1 2  4')", "out of range"),
+    ],
+)
+def test_bad_obj_files_are_refused_naming_the_line(body, line, message, reader):
+    with pytest.raises(MeshFileError) as e:
+        load_mesh(body.encode(), "obj")
+    assert str(e.value).startswith(line + ":") and message in str(e.value), str(e.value)
+
+
+def test_a_byte_order_mark_hid_the_first_vertex():
+    """Before: the first line read as '\\ufeffv …', not a vertex, so `f 1 2 3` pointed past the end."""
+    mesh = load_mesh("\ufeffv 5 5 5\nv 0 0 0\nv 1 0 0\nf 1 2 3\n".encode(), "obj")
+    np.testing.assert_allclose(mesh.vertices[mesh.faces[0]], [[5, 5, 5], [0, 0, 0], [1, 0, 0]])
+
+
+def test_a_crlf_file_with_empty_lines_is_read_by_the_scanners_not_trimesh():
+    """3ds Max's empty CRLF lines (a lone \\r) read as indented lines: the file went to trimesh, which
+    triangulates quads its own way and is ~10x slower; now the C scanner and the numpy reader take it."""
+    data = max_obj(*polygons())
+    assert meshfile._obj_scan_c(data) is not None
+    v, *_ = meshfile._obj_scan_numpy(data)
+    assert len(v) == len(polygons()[0])
