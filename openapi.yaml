@@ -2831,7 +2831,9 @@ components:
             type: string
           type: array
           title: Warnings
-          description: an imported scene's (glTF, Mitsuba XML) features that were approximated or dropped
+          description: an imported scene's (glTF, Mitsuba XML) features that were approximated or dropped, and what a mesh
+            file's reader left out (an OBJ's polylines and points, concave polygons fan-triangulated), naming the shape and
+            line
         log:
           items:
             type: string
@@ -3204,7 +3206,9 @@ components:
             type: string
           type: array
           title: Warnings
-          description: an imported scene's (glTF, Mitsuba XML) features that were approximated or dropped
+          description: an imported scene's (glTF, Mitsuba XML) features that were approximated or dropped, and what a mesh
+            file's reader left out (an OBJ's polylines and points, concave polygons fan-triangulated), naming the shape and
+            line
       type: object
       required:
       - id

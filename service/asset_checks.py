@@ -44,6 +44,7 @@ CACHE_SIZE = 256
 class Fact:
     count: int = 0  # triangles of a mesh, texels of an image (0 for a grid)
     problem: str | None = None
+    notes: tuple[str, ...] = ()  # warnings the asset's reader gave (an OBJ's ignored lines, concave polygons)
 
 
 class AssetChecks:
@@ -55,9 +56,10 @@ class AssetChecks:
         self._facts: OrderedDict[tuple, Fact] = OrderedDict()
         self._lock = threading.Lock()
 
-    def problems(self, scene: Scene, may_use: Callable[[str], bool] | None = None) -> list[str]:
+    def problems(self, scene: Scene, may_use: Callable[[str], bool] | None = None, warnings: list[str] | None = None) -> list[str]:
         """What the scene contract cannot know: the assets it names exist here, may be used by the
-        submitter (``may_use(sha256)``; None: any), and read as a worker reads them."""
+        submitter (``may_use(sha256)``; None: any), and read as a worker reads them. What a mesh
+        file's reader leaves out is appended to ``warnings`` (where given), naming the shape."""
         errors = [
             f"shapes[{i}].file: a farm scene names meshes and terrain points by asset sha256; upload the file (clfarm submit does) "
             "and set asset"
@@ -80,6 +82,8 @@ class AssetChecks:
                     f"shapes[{i}].asset", shape.asset, ("mesh", mesh_format), errors, partial(self._mesh, fmt=mesh_format), may_use
                 )
                 triangles += fact.count if fact else 0
+                if fact and warnings is not None:
+                    warnings.extend(f"shapes[{i}].asset: {note}" for note in fact.notes)
                 if fact and shape.vertex_colors:  # read as a worker reads them: a colour per vertex
                     self._fact(f"shapes[{i}].vertex_colors", shape.asset, ("mesh colours",), errors, self._mesh_colors, may_use)
             if isinstance(shape, Terrain) and shape.asset:
@@ -148,7 +152,7 @@ class AssetChecks:
             mesh = load_mesh(self._bytes(sha), fmt, max_coordinate=self.limits.max_coordinate, max_triangles=self.limits.max_triangles)
         except MeshFileError as e:
             return Fact(problem=str(e))
-        return Fact(count=int(mesh.faces.shape[0]))
+        return Fact(count=int(mesh.faces.shape[0]), notes=mesh.warnings)
 
     def _mesh_colors(self, sha: str) -> Fact:
         data = self._bytes(sha)

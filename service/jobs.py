@@ -137,7 +137,9 @@ class Job(BaseModel):
     cancelled_at: float | None = Field(default=None, description="when it was cancelled, seconds since the epoch")
     error: str | None = Field(default=None, description="why the job failed")
     warnings: list[str] = Field(
-        default_factory=list, description="an imported scene's (glTF, Mitsuba XML) features that were approximated or dropped"
+        default_factory=list,
+        description="an imported scene's (glTF, Mitsuba XML) features that were approximated or dropped, and what a mesh file's "
+        "reader left out (an OBJ's polylines and points, concave polygons fan-triangulated), naming the shape and line",
     )
     log: list[str] = Field(default_factory=list, description="worker log lines sent with tile failures")
     blocklist: list[str] = Field(default_factory=list, description="workers barred from this job after repeated failures")
@@ -211,7 +213,9 @@ class SubmitResult(BaseModel):
         ),
     )
     warnings: list[str] = Field(
-        default_factory=list, description="an imported scene's (glTF, Mitsuba XML) features that were approximated or dropped"
+        default_factory=list,
+        description="an imported scene's (glTF, Mitsuba XML) features that were approximated or dropped, and what a mesh file's "
+        "reader left out (an OBJ's polylines and points, concave polygons fan-triangulated), naming the shape and line",
     )
 
 

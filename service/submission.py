@@ -159,7 +159,7 @@ class Submission:
             scene = validate_scene(text, self.settings.limits)
         except SceneError as e:
             raise Refused(422, "the scene is invalid", e.messages) from None
-        errors = self.assets.problems(scene, may_use)
+        errors = self.assets.problems(scene, may_use, warnings)
         if scene.film.denoise and not denoise.available():
             errors.append(f"film.denoise: {denoise.DenoiserMissing()}")
         if errors:

@@ -6,8 +6,10 @@ warning naming the line, what it cannot read an error naming it (docs/import.md,
 
 from __future__ import annotations
 
+import httpx
 import numpy as np
 import pytest
+from farm_fixtures import api_farm, tiny_scene  # noqa: F401
 
 from service.scene import meshfile
 from service.scene.meshfile import MeshFileError, load_mesh
@@ -206,6 +208,7 @@ def test_obj_files_as_exporters_write_them_load_to_their_polygons(exporter, read
     write, has_n, has_uv = EXPORTERS[exporter]
     data = write(geometry)
     mesh = load_mesh(data, "obj")
+    assert mesh.warnings == ()
     assert len(mesh.faces) == sum(len(p) - 2 for p in polys)
     assert (mesh.normals is not None) == has_n and (mesh.uvs is not None) == has_uv
     n_ref = np.round(n, 4) if exporter == "blender" else n  # (Blender writes 4 digits)
@@ -215,6 +218,32 @@ def test_obj_files_as_exporters_write_them_load_to_their_polygons(exporter, read
     np.testing.assert_allclose(mesh.vertices[np.unique(mesh.faces)].min(0), v.min(0), atol=1e-6)
     np.testing.assert_allclose(mesh.vertices[np.unique(mesh.faces)].max(0), v.max(0), atol=1e-6)
     assert area(mesh.vertices, mesh.faces) == pytest.approx(reference_area(v, polys), rel=1e-6)
+
+
+def test_a_concave_polygon_is_fanned_as_mitsuba_does_with_a_warning_naming_its_line(reader):
+    """An L-shaped hexagon (area 3) written from its reflex corner's neighbour: the fan from the first corner
+    folds (area 4, Mitsuba 3.9.1's `surface_area()` of the same file), and the warning names the line; the
+    same polygon from a corner that sees all the others is fanned exactly, without one."""
+    L = "v 0 0 0\nv 2 0 0\nv 2 1 0\nv 1 1 0\nv 1 2 0\nv 0 2 0\n"
+    folded = load_mesh((L + "o L\nf 3 4 5 6 1 2\n").encode(), "obj")
+    assert area(folded.vertices, folded.faces) == pytest.approx(4.0) and len(folded.faces) == 4
+    assert len(folded.warnings) == 1 and folded.warnings[0].startswith("line 8 ('f 3 4 5 6 1 2'): 1 concave polygon")
+    exact = load_mesh((L + "f 1 2 3 4 5 6\n").encode(), "obj")
+    assert area(exact.vertices, exact.faces) == pytest.approx(3.0) and exact.warnings == ()
+    bent = load_mesh(b"v 0 0 0\nv 1 0 0.2\nv 1 1 0\nv 0 1 0.2\nf 1 2 3 4\n", "obj")  # non-planar, not concave
+    assert bent.warnings == ()
+
+
+def test_polylines_points_and_free_form_lines_are_ignored_with_a_warning(reader):
+    data = b"v 0 0 0\nv 1 0 0\nv 1 1 0\nl 1 2 3\nl 2 3\np 1\nf 1 2 3\ncurv 0 1 1 2\nsurf 0 1 0 1 1 2 3\n"
+    mesh = load_mesh(data, "obj")
+    assert len(mesh.faces) == 1
+    assert mesh.warnings == (
+        "line 4: 2 'l' line(s) (polylines) ignored: only faces are rendered",
+        "line 6: 1 'p' line(s) (points) ignored: only faces are rendered",
+        "line 8: 1 'curv' line(s) (curves) ignored: only faces are rendered",
+        "line 9: 1 'surf' line(s) (free-form surfaces) ignored: only faces are rendered",
+    )
 
 
 @pytest.mark.parametrize(
@@ -251,3 +280,19 @@ def test_a_crlf_file_with_empty_lines_is_read_by_the_scanners_not_trimesh():
     assert meshfile._obj_scan_c(data) is not None
     v, *_ = meshfile._obj_scan_numpy(data)
     assert len(v) == len(polygons()[0])
+
+
+def test_the_api_returns_what_a_mesh_file_left_out_as_the_jobs_warnings(api_farm):
+    """A farm scene naming an OBJ asset: the reader's warnings come back on the submit result and the job,
+    naming the shape; an exporter's clean file gives none."""
+    with httpx.Client(base_url=api_farm.url, timeout=30) as http:
+        clean = http.post("/v1/assets", content=blender_obj(*polygons())).json()["sha256"]
+        lines = http.post("/v1/assets", content=b"v 0 0 0\nv 1 0 0\nv 1 1 0\nl 1 2\nf 1 2 3\n").json()["sha256"]
+        scene = tiny_scene()
+        scene["shapes"] += [{"type": "mesh", "asset": clean, "format": "obj"}, {"type": "mesh", "asset": lines, "format": "obj"}]
+        r = http.post("/v1/jobs", json=scene)
+        assert r.status_code == 201, r.text
+        expected = ["shapes[4].asset: line 4: 1 'l' line(s) (polylines) ignored: only faces are rendered"]
+        assert r.json()["warnings"] == expected
+        assert http.get(f"/v1/jobs/{r.json()['id']}").json()["warnings"] == expected
+        http.delete(f"/v1/jobs/{r.json()['id']}")

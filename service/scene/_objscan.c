@@ -289,7 +289,114 @@ static PyObject *objscan_fill(PyObject *self, PyObject *args) {
     return result;
 }
 
+/* Element lines a triangle mesh has no use for (polylines, points, free-form), so that the
+ * reader can say it ignored them: per kind, (lines, the first one's 1-based number or 0). */
+static const char *const IGNORED[] = {"l", "p", "curv", "curv2", "surf"};
+enum { N_IGNORED = sizeof IGNORED / sizeof IGNORED[0] };
+
+static PyObject *objscan_ignored(PyObject *self, PyObject *args) {
+    Py_buffer data;
+    if (!PyArg_ParseTuple(args, "y*", &data)) return NULL;
+    Py_ssize_t count[N_IGNORED] = {0}, first[N_IGNORED] = {0};
+    Py_BEGIN_ALLOW_THREADS;
+    const unsigned char *p = data.buf, *end = p + data.len;
+    Py_ssize_t line = 0;
+    while (p < end) {
+        const unsigned char *nl = memchr(p, '\n', (size_t)(end - p));
+        const unsigned char *eol = nl ? nl : end;
+        line++;
+        if (*p == 'l' || *p == 'p' || *p == 'c' || *p == 's') {
+            for (int k = 0; k < N_IGNORED; k++) {
+                size_t n = strlen(IGNORED[k]);
+                if ((size_t)(eol - p) > n && memcmp(p, IGNORED[k], n) == 0 && is_ws(p[n])) {
+                    if (!count[k]++) first[k] = line;
+                    break;
+                }
+            }
+        }
+        p = eol + 1;
+    }
+    Py_END_ALLOW_THREADS;
+    PyBuffer_Release(&data);
+    PyObject *out = PyTuple_New(N_IGNORED);
+    if (!out) return NULL;
+    for (int k = 0; k < N_IGNORED; k++) {
+        PyObject *item = Py_BuildValue("(snn)", IGNORED[k], count[k], first[k]);
+        if (!item) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(out, k, item);
+    }
+    return out;
+}
+
+/* Polygons whose fan from the first corner folds over (meshfile._concave_note says why this
+ * test): a fan triangle whose normal points against the polygon's vector area. Arguments: the
+ * vertices (n, 3) float64, the corner rows (corners, k) int64 whose first column indexes them
+ * (checked in range by the caller, and here), the corners per face. (folded faces, the first one
+ * or -1). */
+static PyObject *objscan_folded(PyObject *self, PyObject *args) {
+    Py_buffer vb, ib, sb;
+    int k;
+    if (!PyArg_ParseTuple(args, "y*y*iy*", &vb, &ib, &k, &sb)) return NULL;
+    Py_ssize_t nv = vb.len / 24, nc = k > 0 ? ib.len / (8 * (Py_ssize_t)k) : 0, nf = sb.len / 8;
+    const double *v = vb.buf;
+    const int64_t *idx = ib.buf, *sizes = sb.buf;
+    Py_ssize_t folded = 0, first = -1;
+    int bad = k < 1;
+    Py_BEGIN_ALLOW_THREADS;
+    Py_ssize_t at = 0;
+    for (Py_ssize_t f = 0; f < nf && !bad; f++) {
+        int64_t c = sizes[f];
+        if (c < 3 || at + c > nc) {
+            bad = 1;
+            break;
+        }
+        if (c > 3) {
+            for (int64_t j = 0; j < c; j++)
+                if (idx[(at + j) * k] < 0 || idx[(at + j) * k] >= nv) bad = 1;
+            if (bad) break;
+            const double *p0 = v + 3 * idx[at * k];
+            double area[3] = {0, 0, 0};
+            for (int pass = 0; pass < 2; pass++) {
+                int fold = 0;
+                for (int64_t j = 1; j + 1 < c; j++) {
+                    const double *p1 = v + 3 * idx[(at + j) * k], *p2 = v + 3 * idx[(at + j + 1) * k];
+                    double e[3] = {p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]};
+                    double g[3] = {p2[0] - p0[0], p2[1] - p0[1], p2[2] - p0[2]};
+                    double x[3] = {e[1] * g[2] - e[2] * g[1], e[2] * g[0] - e[0] * g[2], e[0] * g[1] - e[1] * g[0]};
+                    if (pass == 0) {
+                        area[0] += x[0], area[1] += x[1], area[2] += x[2];
+                        continue;
+                    }
+                    double d = x[0] * area[0] + x[1] * area[1] + x[2] * area[2];
+                    double xx = x[0] * x[0] + x[1] * x[1] + x[2] * x[2], aa = area[0] * area[0] + area[1] * area[1] + area[2] * area[2];
+                    if (d < 0 && d * d > 1e-18 * xx * aa) fold = 1;
+                }
+                if (pass == 1 && fold) {
+                    if (!folded++) first = f;
+                }
+            }
+        }
+        at += c;
+    }
+    Py_END_ALLOW_THREADS;
+    PyBuffer_Release(&vb);
+    PyBuffer_Release(&ib);
+    PyBuffer_Release(&sb);
+    if (bad) {
+        PyErr_SetString(PyExc_ValueError, "objscan.folded: corners and sizes do not fit the vertices");
+        return NULL;
+    }
+    return Py_BuildValue("(nn)", folded, first);
+}
+
 static PyMethodDef methods[] = {
+    {"ignored", objscan_ignored, METH_VARARGS,
+     "ignored(data) -> ((kind, lines, first line or 0), ...) of the OBJ element lines a triangle mesh ignores (l, p, curv, curv2, surf)"},
+    {"folded", objscan_folded, METH_VARARGS,
+     "folded(v, corners, k, sizes) -> (polygons whose fan from the first corner folds over, the first one or -1)"},
     {"count", objscan_count, METH_VARARGS,
      "count(data) -> (v, vt, vn, f, corners, k) lines and face corners of an OBJ file, or None for a layout left to numpy"},
     {"fill", objscan_fill, METH_VARARGS,

@@ -54,6 +54,7 @@ class MeshData:
     faces: np.ndarray  # (m, 3) int64
     normals: np.ndarray | None  # (n, 3) float64 or None
     uvs: np.ndarray | None = None  # (n, 2) float64 or None
+    warnings: tuple[str, ...] = ()  # what the file holds that the mesh leaves out (OBJ lines, concave polygons)
 
 
 def _triangulate(faces) -> np.ndarray:
@@ -173,7 +174,7 @@ def _checked(mesh: MeshData, max_coordinate: float | None) -> MeshData:
     uv = mesh.uvs
     if uv is not None and (uv.shape != (len(v), 2) or not np.all(np.isfinite(uv))):
         uv = None
-    return MeshData(vertices=v, faces=np.asarray(f, np.int64), normals=n, uvs=uv)
+    return MeshData(vertices=v, faces=np.asarray(f, np.int64), normals=n, uvs=uv, warnings=mesh.warnings)
 
 
 # ---- fast paths: numpy over the whole file, no Python loop per vertex or face ----------
@@ -316,7 +317,8 @@ def _obj_fast(data: bytes, max_triangles: int | None = None) -> MeshData:
             f"{_obj_line(data, 'f', e.face)}: a corner's {e.what} index is out of range (the file has {e.have}; "
             "OBJ indices count from 1, negative ones back from the last defined)"
         ) from None
-    return mesh
+    notes = _obj_ignored(data) + _concave_note(data, v, idx, corners)
+    return MeshData(mesh.vertices, mesh.faces, mesh.normals, mesh.uvs, notes)
 
 
 _BOM = b"\xef\xbb\xbf"
@@ -362,6 +364,67 @@ def _obj_line(data: bytes, kind: str, n: int) -> str:
     row = int(np.flatnonzero(kinds[kind])[n])
     text = bytes(buf[starts[row] : ends[row]]).decode("utf-8", "replace").strip()
     return f"line {row + 1} ({text[:60]!r})"
+
+
+# element lines OBJ defines that a triangle mesh has no use for, with what they hold
+_OBJ_IGNORED = {"l": "polylines", "p": "points", "curv": "curves", "curv2": "curves", "surf": "free-form surfaces"}
+
+
+def _obj_ignored(data: bytes) -> tuple[str, ...]:
+    """A warning per kind of OBJ element line that is not a face (``l``, ``p``, free-form), naming its
+    first line (the C scanner counts them in one pass; numpy over the line starts without it)."""
+    if _objscan is not None and hasattr(_objscan, "ignored"):
+        found = [(k, n, first) for k, n, first in _objscan.ignored(data) if n]
+    else:
+        _, starts, _, _ = _obj_lines(data)
+        pad = np.frombuffer(data + b"\n" * 8, np.uint8)
+        found = []
+        for key in _OBJ_IGNORED:
+            hit = _WS[pad[starts + len(key)]]
+            for j, byte in enumerate(key.encode()):
+                hit &= pad[starts + j] == byte
+            rows = np.flatnonzero(hit)
+            if len(rows):
+                found.append((key, len(rows), int(rows[0]) + 1))
+    return tuple(f"line {first}: {n} '{k}' line(s) ({_OBJ_IGNORED[k]}) ignored: only faces are rendered" for k, n, first in found)
+
+
+def _concave_note(data: bytes, v: np.ndarray, idx: np.ndarray, corners: np.ndarray) -> tuple[str, ...]:
+    """A warning naming the first polygon whose fan from its first corner folds over (a concave polygon
+    whose first corner does not see all the others). Polygons are fan-triangulated as Mitsuba 3's OBJ
+    reader does (so an imported Mitsuba scene has its triangles); such a fan covers part of the plane
+    twice. A fan triangle folds when its normal points against the polygon's (the sum of the fan's cross
+    products is twice the polygon's vector area, whatever the triangulation), so a bent quad of a curved
+    surface does not count. ``idx``: the corner rows (first column: the vertex, checked in range)."""
+    if not len(corners) or int(corners.max()) <= 3:
+        return ()
+    if _objscan is not None and hasattr(_objscan, "folded"):
+        n, first = _objscan.folded(np.ascontiguousarray(v, np.float64), np.ascontiguousarray(idx, np.int64), idx.shape[1], corners)
+    else:
+        n, first = _folded_numpy(v, idx[:, 0], corners)
+    if not n:
+        return ()
+    return (
+        f"{_obj_line(data, 'f', int(first))}: {n} concave polygon(s) fan-triangulated from their first corner, "
+        "as Mitsuba 3 triangulates them: the fan folds over part of the polygon (triangulate them in the exporter)",
+    )
+
+
+def _folded_numpy(v: np.ndarray, vi: np.ndarray, corners: np.ndarray) -> tuple[int, int]:
+    """`_objscan.folded` in numpy: (polygons whose fan folds, the first one or -1)."""
+    first_corner = np.cumsum(corners) - corners
+    n_tri = corners - 2
+    face = np.repeat(np.arange(len(corners)), n_tri)
+    i = np.arange(int(n_tri.sum())) - np.repeat(np.cumsum(n_tri) - n_tri, n_tri) + 1
+    a = first_corner[face]
+    p0, p1, p2 = v[vi[a]], v[vi[a + i]], v[vi[a + i + 1]]
+    c = np.cross(p1 - p0, p2 - p0)
+    area = np.zeros((len(corners), 3))
+    np.add.at(area, face, c)
+    d = np.einsum("ij,ij->i", c, area[face])
+    bad = (d < 0) & (d * d > 1e-18 * np.einsum("ij,ij->i", c, c) * np.einsum("ij,ij->i", area[face], area[face]))
+    faces = np.unique(face[bad & (corners[face] > 3)])
+    return len(faces), int(faces[0]) if len(faces) else -1
 
 
 class _BadCorner(Exception):
