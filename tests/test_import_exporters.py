@@ -296,3 +296,34 @@ def test_the_api_returns_what_a_mesh_file_left_out_as_the_jobs_warnings(api_farm
         assert r.json()["warnings"] == expected
         assert http.get(f"/v1/jobs/{r.json()['id']}").json()["warnings"] == expected
         http.delete(f"/v1/jobs/{r.json()['id']}")
+
+
+# ---- glTF / GLB -------------------------------------------------------------------------
+
+
+def _gltf(doc: dict, tmp_path, name: str = "scene.gltf", data: bytes | None = None):
+    import json
+
+    from service.importers import FolderSource, Options, import_bytes
+
+    body = data if data is not None else json.dumps(doc).encode()
+    return import_bytes("gltf", body, name, FolderSource(tmp_path), options=Options())
+
+
+def _refusal(fn) -> str:
+    from service.importers import ImportRefused
+
+    with pytest.raises(ImportRefused) as e:
+        fn()
+    return str(e.value)
+
+
+def test_a_node_with_both_matrix_and_trs_is_refused_naming_it(tmp_path):
+    """Invalid glTF (a node has one or the other) that was read as the matrix alone, silently."""
+    from gltf_builder import quad_builder
+
+    d = quad_builder().doc([0])
+    d["nodes"] = [{"mesh": 0, "matrix": [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 5, 0, 0, 1], "translation": [0, 3, 0], "scale": [2, 2, 2]}]
+    assert _refusal(lambda: _gltf(d, tmp_path)) == "nodes[0]: has both matrix and translation/scale (glTF allows one or the other)"
+    del d["nodes"][0]["translation"], d["nodes"][0]["scale"]
+    assert np.asarray(_gltf(d, tmp_path).scene["shapes"][0]["vertices"])[:, 0].min() == 5.0

@@ -222,6 +222,8 @@ def test_refusals_name_the_sampler(tmp_path):
         import_bytes("gltf", json.dumps(d).encode(), "a.gltf", FolderSource(tmp_path), Limits(max_animation_keys=4), Options())
     with pytest.raises(ImportRefused, match="max_frames=10"):
         import_bytes("gltf", json.dumps(d).encode(), "a.gltf", FolderSource(tmp_path), Limits(max_frames=10), Options())
+    for key in ("translation", "rotation", "scale"):  # (a matrix beside TRS is refused before the animation is read)
+        d["nodes"][0].pop(key, None)
     d["nodes"][0]["matrix"] = [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]
     with pytest.raises(ImportRefused, match=r"nodes\[0\].matrix: an animated node"):
         _import(d, tmp_path)

@@ -153,8 +153,13 @@ def _floats(value, n: int, where: str) -> np.ndarray:
 
 
 def local_matrix(node: dict, where: str) -> np.ndarray:
-    """The node's local matrix: its column-major ``matrix``, or T·R·S."""
+    """The node's local matrix: its column-major ``matrix``, or T·R·S. Both on one node is invalid glTF
+    (the specification: a node has either a matrix or TRS properties) and refused, naming them: which of
+    the two an exporter meant cannot be known (they were read as the matrix alone, without a word)."""
     if "matrix" in node:
+        trs = [key for key in ("translation", "rotation", "scale") if key in node]
+        if trs:
+            raise ImportRefused(f"{where}: has both matrix and {'/'.join(trs)} (glTF allows one or the other)")
         return _floats(node["matrix"], 16, f"{where}.matrix").reshape(4, 4).T
     t = _floats(node.get("translation", [0, 0, 0]), 3, f"{where}.translation")
     x, y, z, w = _floats(node.get("rotation", [0, 0, 0, 1]), 4, f"{where}.rotation")
