@@ -16,7 +16,7 @@ class GltfBuilder:
         self.d: dict = {"asset": {"version": "2.0"}, "buffers": [], "bufferViews": [], "accessors": [], "meshes": [], "nodes": []}
 
     def accessor(self, values, kind: str, ctype: int = 5126, normalized: bool = False) -> int:
-        dtype = {5126: "<f4", 5125: "<u4", 5123: "<u2", 5121: "<u1"}[ctype]
+        dtype = {5126: "<f4", 5125: "<u4", 5123: "<u2", 5122: "<i2", 5121: "<u1", 5120: "<i1"}[ctype]
         arr = np.asarray(values, dtype=dtype)
         while len(self.blob) % 4:
             self.blob.append(0)

@@ -327,3 +327,58 @@ def test_a_node_with_both_matrix_and_trs_is_refused_naming_it(tmp_path):
     assert _refusal(lambda: _gltf(d, tmp_path)) == "nodes[0]: has both matrix and translation/scale (glTF allows one or the other)"
     del d["nodes"][0]["translation"], d["nodes"][0]["scale"]
     assert np.asarray(_gltf(d, tmp_path).scene["shapes"][0]["vertices"])[:, 0].min() == 5.0
+
+
+def test_quantized_meshes_as_gltf_transform_and_gltfpack_write_them(tmp_path):
+    """KHR_mesh_quantization (required by gltf-transform's `quantize` and gltfpack): normalized int16
+    positions placed by the node's scale and offset, int8 normals, unorm16 uvs, and gltfpack's raw uint16
+    uvs scaled by KHR_texture_transform. It was refused as an unsupported required extension."""
+    from gltf_builder import GltfBuilder
+
+    rng = np.random.default_rng(2)
+    p = rng.uniform(-1.0, 1.0, (4, 3))
+    n = rng.normal(size=(4, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    uv = rng.uniform(0.0, 1.0, (4, 2))
+    qp, qn = np.round(p * 32767).astype(np.int16), np.round(n * 127).astype(np.int8)
+    qu, raw = np.round(uv * 65535).astype(np.uint16), np.round(uv * 1024).astype(np.uint16)
+    b = GltfBuilder()
+    pos, nrm = b.accessor(qp, "VEC3", 5122, normalized=True), b.accessor(qn, "VEC3", 5120, normalized=True)
+    uvn, uvr = b.accessor(qu, "VEC2", 5123, normalized=True), b.accessor(raw, "VEC2", 5123)
+    idx = b.accessor([0, 1, 2, 0, 2, 3], "SCALAR", 5121)
+    b.mesh(
+        [
+            {"attributes": {"POSITION": pos, "NORMAL": nrm, "TEXCOORD_0": uvn}, "indices": idx, "material": 0},
+            {"attributes": {"POSITION": pos, "TEXCOORD_0": uvr}, "indices": idx, "material": 1},
+        ]
+    )
+    d = b.doc([b.node(mesh=0, scale=[2.0, 2.0, 2.0], translation=[1.0, 0.0, -3.0])])
+    d["images"], d["textures"] = [{"uri": "t.png"}], [{"source": 0}]
+    scaled = {"index": 0, "extensions": {"KHR_texture_transform": {"scale": [1 / 1024, 1 / 1024]}}}
+    d["materials"] = [{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}, {"pbrMetallicRoughness": {"baseColorTexture": scaled}}]
+    d["extensionsUsed"] = d["extensionsRequired"] = ["KHR_mesh_quantization", "KHR_texture_transform"]
+    from gltf_builder import png_bytes
+
+    (tmp_path / "t.png").write_bytes(png_bytes())
+    result = _gltf(d, tmp_path)
+    assert not [w for w in result.warnings if "quantiz" in w or "normalized" in w]
+    first, second = result.scene["shapes"]
+    world = np.maximum(qp / 32767.0, -1.0) * 2.0 + [1.0, 0.0, -3.0]
+    np.testing.assert_allclose(first["vertices"], world, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(first["vertices"]), p * 2.0 + [1.0, 0.0, -3.0], atol=1e-4)
+    unit = qn / 127.0 / np.linalg.norm(qn / 127.0, axis=1, keepdims=True)
+    np.testing.assert_allclose(first["normals"], unit, atol=1e-6)
+    np.testing.assert_allclose(first["uvs"], np.stack([qu[:, 0] / 65535, 1 - qu[:, 1] / 65535], 1), atol=1e-9)
+    np.testing.assert_allclose(second["uvs"], np.stack([raw[:, 0] / 1024, 1 - raw[:, 1] / 1024], 1), atol=1e-9)
+    assert first["indices"] == second["indices"] == [[0, 1, 2], [0, 2, 3]]
+    # the same file without the extension: core glTF's float positions, refused naming the accessor
+    d["extensionsUsed"], d["extensionsRequired"] = ["KHR_texture_transform"], []
+    assert _refusal(lambda: _gltf(d, tmp_path)).startswith("accessors[0].componentType (meshes[0].primitives[0].attributes.POSITION)")
+    # a raw (not normalized) ubyte uv without it was read as 0..255
+    b2 = GltfBuilder()
+    pos2 = b2.accessor(p[:3], "VEC3")
+    uv2 = b2.accessor(raw[:3].astype(np.uint8), "VEC2", 5121)
+    b2.mesh([{"attributes": {"POSITION": pos2, "TEXCOORD_0": uv2}}])
+    message = _refusal(lambda: _gltf(b2.doc([b2.node(mesh=0)]), tmp_path))
+    assert message.startswith("accessors[1].normalized (meshes[0].primitives[0].attributes.TEXCOORD_0): integer components must be normalized")
+    assert "KHR_mesh_quantization" in message

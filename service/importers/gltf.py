@@ -7,11 +7,13 @@ works on the parsed JSON document. In order:
    one of `SUPPORTED_EXTENSIONS` (others are refused, named).
 2. The scene's node tree is walked (the ``scene``, else the first): indices
    checked, a node with two parents or a cycle refused, depth bounded. Local
-   matrices are T·R·S or the column-major ``matrix``.
+   matrices are T·R·S or the column-major ``matrix`` (both on one node: refused).
 3. Every accessor a drawn primitive uses is checked against its buffer view
    and buffer and the counts against the limits (``max_triangles`` over all
    instances, ``max_inline_vertices`` per primitive, ``max_shapes``) —
-   `gltf_checks` — before any buffer is read or any accessor decoded.
+   `gltf_checks` — before any buffer is read or any accessor decoded; its
+   component type against what glTF allows the attribute (KHR_mesh_quantization's
+   integer positions, normals and uvs where the file uses it) — `_attributes`.
 4. Each primitive instance becomes an inline ``mesh`` in world space:
    positions, normals (the inverse transpose), TEXCOORD_0 (v flipped to
    clfarm's v-up convention, the material's KHR_texture_transform baked in);
@@ -61,6 +63,7 @@ SUPPORTED_EXTENSIONS = frozenset(
         "KHR_materials_emissive_strength",
         "KHR_materials_ior",
         "KHR_materials_transmission",
+        "KHR_mesh_quantization",
         "KHR_texture_transform",
     }
 )
@@ -69,6 +72,13 @@ MAX_NODE_DEPTH = 128
 FLOAT = (5126,)
 UNORM = (5126, 5121, 5123)
 INDEX = (5121, 5123, 5125)
+# KHR_mesh_quantization's attribute component types (gltf-transform's `quantize`, meshoptimizer's gltfpack):
+# positions and uvs as (signed) bytes or shorts, normalized or not (the node's scale and offset, or the
+# texture transform, undo the quantization); normals and tangents as normalized signed bytes or shorts.
+# Without the extension: core glTF's float positions, normals, tangents and float/unorm uvs and colours.
+QUANTIZED_POSITION = (5126, 5120, 5121, 5122, 5123)
+QUANTIZED_DIRECTION = (5126, 5120, 5122)
+QUANTIZED_TEXCOORD = (5126, 5120, 5121, 5122, 5123)
 MODES = {0: "points", 1: "lines", 2: "line loop", 3: "line strip", 4: "triangles", 5: "triangle strip", 6: "triangle fan"}
 IMAGE_TYPES = {"image/png": "png", "image/jpeg": "jpg"}
 WRAP = {10497: "repeat", 33071: "clamp", 33648: "mirror"}
@@ -250,12 +260,15 @@ class _GltfImport:
         self.buffers: dict[int, bytes] = {}
         self.images: dict[int, str] = {}
         self.moving: set[int] = set()  # nodes whose world matrix is animated
+        self.quantized = False  # KHR_mesh_quantization used: integer positions, normals, uvs (run sets it)
         self.camera_node: int | None = None
         self.light_nodes: dict[int, int] = {}  # node -> its light's index in the scene's lights
 
     def run(self) -> ImportResult:
         _check_header(self.doc)
         used = self.doc.get("extensionsUsed") or []
+        required = self.doc.get("extensionsRequired") or []
+        self.quantized = "KHR_mesh_quantization" in (used if isinstance(used, list) else []) + required
         for i, name in enumerate(used if isinstance(used, list) else []):
             if name not in SUPPORTED_EXTENSIONS:
                 self.warnings.append(f"extensionsUsed[{i}]: the optional extension '{name}' is not supported; ignored")
@@ -348,24 +361,8 @@ class _GltfImport:
                 attrs = prim["attributes"]
                 if "POSITION" not in attrs:
                     raise ImportRefused(f"{where}.attributes.POSITION: a primitive needs positions")
-                nv_max = limits.max_inline_vertices
-                position = accessor_layout(self.doc, attrs["POSITION"], f"{where}.attributes.POSITION", ("VEC3",), FLOAT, nv_max)
-                layouts: dict[str, Layout] = {"POSITION": position}
-                nv = position.count
-                if "NORMAL" in attrs:
-                    layouts["NORMAL"] = accessor_layout(self.doc, attrs["NORMAL"], f"{where}.attributes.NORMAL", ("VEC3",), FLOAT, nv_max)
-                if "TEXCOORD_0" in attrs:
-                    layouts["TEXCOORD_0"] = accessor_layout(
-                        self.doc, attrs["TEXCOORD_0"], f"{where}.attributes.TEXCOORD_0", ("VEC2",), UNORM, nv_max
-                    )
-                if "TANGENT" in attrs and "NORMAL" in attrs:  # glTF: tangents without normals are ignored
-                    layouts["TANGENT"] = accessor_layout(
-                        self.doc, attrs["TANGENT"], f"{where}.attributes.TANGENT", ("VEC4",), FLOAT, nv_max
-                    )
-                if "COLOR_0" in attrs:  # RGB or RGBA: float, or normalized unsigned byte / short
-                    layouts["COLOR_0"] = accessor_layout(
-                        self.doc, attrs["COLOR_0"], f"{where}.attributes.COLOR_0", ("VEC3", "VEC4"), UNORM, nv_max
-                    )
+                layouts = self._attributes(attrs, where)
+                nv = layouts["POSITION"].count
                 for name, lay in layouts.items():
                     if lay.count != nv:
                         raise ImportRefused(f"{where}.attributes.{name}: {lay.count} elements, but POSITION has {nv}")
@@ -389,6 +386,33 @@ class _GltfImport:
                 if len(plan) > limits.max_shapes:
                     raise ImportRefused(f"{where}: the scene's primitives (all instances) exceed the limit max_shapes={limits.max_shapes}")
         return plan
+
+    def _attributes(self, attrs: dict, where: str) -> dict[str, Layout]:
+        """The layouts of the attributes clfarm reads, each checked against the component types glTF allows
+        it (KHR_mesh_quantization's too where the file uses the extension); an integer type that glTF
+        requires normalized and the accessor does not say so is refused (a uv of 255 was read as 255)."""
+        q = self.quantized
+        nv_max = self.limits.max_inline_vertices
+        # name: (types, component types, integers must be normalized)
+        table = {
+            "POSITION": (("VEC3",), QUANTIZED_POSITION if q else FLOAT, False),
+            "NORMAL": (("VEC3",), QUANTIZED_DIRECTION if q else FLOAT, True),
+            "TEXCOORD_0": (("VEC2",), QUANTIZED_TEXCOORD if q else UNORM, not q),
+            "TANGENT": (("VEC4",), QUANTIZED_DIRECTION if q else FLOAT, True),
+            "COLOR_0": (("VEC3", "VEC4"), UNORM, True),  # RGB or RGBA: float, or normalized unsigned byte / short
+        }
+        layouts: dict[str, Layout] = {}
+        for name, (types, components, normalized) in table.items():
+            if name not in attrs or name == "TANGENT" and "NORMAL" not in attrs:  # glTF: tangents without normals are ignored
+                continue
+            lay = accessor_layout(self.doc, attrs[name], f"{where}.attributes.{name}", types, components, nv_max)
+            if normalized and lay.component_type != 5126 and not lay.normalized:
+                raise ImportRefused(
+                    f"accessors[{lay.index}].normalized ({where}.attributes.{name}): integer components must be normalized here"
+                    + ("" if q else " (raw integers need KHR_mesh_quantization)")
+                )
+            layouts[name] = lay
+        return layouts
 
     # -- geometry --------------------------------------------------------------------------
     def _shape(self, node_index, world, where, layouts, prim, materials, cache) -> dict | None:
