@@ -382,3 +382,53 @@ def test_quantized_meshes_as_gltf_transform_and_gltfpack_write_them(tmp_path):
     message = _refusal(lambda: _gltf(b2.doc([b2.node(mesh=0)]), tmp_path))
     assert message.startswith("accessors[1].normalized (meshes[0].primitives[0].attributes.TEXCOORD_0): integer components must be normalized")
     assert "KHR_mesh_quantization" in message
+
+
+def _view(b, arr) -> int:
+    """A buffer view of ``arr``'s bytes (4-aligned) in builder ``b``."""
+    while len(b.blob) % 4:
+        b.blob.append(0)
+    b.d["bufferViews"].append({"buffer": 0, "byteOffset": len(b.blob), "byteLength": arr.nbytes})
+    b.blob += arr.tobytes()
+    return len(b.d["bufferViews"]) - 1
+
+
+def test_sparse_accessors_as_gltf_transform_writes_them(tmp_path):
+    """gltf-transform's `sparse` (and Blender's shape keys): POSITION as a base view with a few elements
+    replaced, and a sparse accessor without a buffer view (zeros, then the substitutions). They were
+    refused outright. Reference: the dense arrays the sparse ones encode."""
+    from gltf_builder import GltfBuilder
+
+    dense = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [2, 0, 0], [2, 1, 0]], np.float32)
+    base = dense.copy()
+    base[[1, 4]] = 9.0  # wrong until the substitution
+    b = GltfBuilder()
+    pos = b.accessor(base, "VEC3")
+    b.d["accessors"][pos]["sparse"] = {
+        "count": 2,
+        "indices": {"bufferView": _view(b, np.array([1, 4], np.uint16)), "componentType": 5123},
+        "values": {"bufferView": _view(b, dense[[1, 4]])},
+    }
+    zero_based = {"componentType": 5126, "count": 6, "type": "VEC3"}
+    zero_based["sparse"] = {
+        "count": 6,
+        "indices": {"bufferView": _view(b, np.arange(6, dtype=np.uint8)), "componentType": 5121},
+        "values": {"bufferView": _view(b, (dense + [0, 0, 1]).astype(np.float32)), "byteOffset": 0},
+    }
+    b.d["accessors"].append(zero_based)
+    idx = b.accessor([0, 1, 2, 0, 2, 3, 1, 4, 5, 1, 5, 2], "SCALAR", 5123)
+    b.mesh([{"attributes": {"POSITION": pos}, "indices": idx}, {"attributes": {"POSITION": len(b.d["accessors"]) - 2}, "indices": idx}])
+    bad = _view(b, np.array([1, 6], np.uint16))
+    d = b.doc([b.node(mesh=0)])
+    first, second = _gltf(d, tmp_path).scene["shapes"]
+    np.testing.assert_allclose(first["vertices"], dense)
+    np.testing.assert_allclose(second["vertices"], dense + [0, 0, 1])
+    assert area(np.asarray(first["vertices"]), np.asarray(first["indices"])) == pytest.approx(2.0)
+    d["accessors"][pos]["sparse"]["count"] = 7
+    assert _refusal(lambda: _gltf(d, tmp_path)) == f"accessors[{pos}].sparse.count: 7 substitutions for 6 elements"
+    d["accessors"][pos]["sparse"]["count"] = 2
+    d["accessors"][pos]["sparse"]["values"]["byteOffset"] = 8
+    assert _refusal(lambda: _gltf(d, tmp_path)).startswith(f"accessors[{pos}].sparse.values: 2 elements of 12 bytes from byte 8 run past")
+    d["accessors"][pos]["sparse"]["values"]["byteOffset"] = 0
+    d["accessors"][pos]["sparse"]["indices"]["bufferView"] = bad
+    assert _refusal(lambda: _gltf(d, tmp_path)) == f"accessors[{pos}].sparse.indices: [1] = 6 is past the accessor's 6 elements"

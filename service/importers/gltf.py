@@ -280,7 +280,7 @@ class _GltfImport:
         plan = self._plan(nodes)  # every check before any decoding
         animation = AnimationImport(self.doc, self.limits, self.options.fps, self.warnings, lambda lay: decode_accessor(lay, self.buffers))
         animation.check(set(rest))
-        used = {lay.buffer for item in plan for lay in item[3].values() if lay is not None} | animation.buffers()
+        used = {b for item in plan for lay in item[3].values() if lay is not None for b in lay.buffers()} | animation.buffers()
         for layout in used - {None}:
             self.buffers[layout] = buffer_bytes(self.doc, layout, self.blob, self.source.read)
         animation.read()

@@ -202,7 +202,7 @@ class AnimationImport:
             self.layouts.append((node, path, mode, inp, out, swhere))
 
     def buffers(self) -> set[int]:
-        return {lay.buffer for item in self.layouts for lay in item[3:5] if lay.buffer is not None}
+        return {b for item in self.layouts for lay in item[3:5] for b in lay.buffers()}
 
     def read(self) -> None:
         """Decode the checked channels; key times finite, non-negative and strictly increasing."""
