@@ -432,3 +432,124 @@ def test_sparse_accessors_as_gltf_transform_writes_them(tmp_path):
     d["accessors"][pos]["sparse"]["values"]["byteOffset"] = 0
     d["accessors"][pos]["sparse"]["indices"]["bufferView"] = bad
     assert _refusal(lambda: _gltf(d, tmp_path)) == f"accessors[{pos}].sparse.indices: [1] = 6 is past the accessor's 6 elements"
+
+
+# ---- PLY as each exporter writes it -----------------------------------------------------
+
+_STRUCT = {"char": "b", "uchar": "B", "short": "h", "ushort": "H", "int": "i", "uint": "I", "float": "f", "double": "d"}
+_STRUCT.update({"int8": "b", "uint8": "B", "int16": "h", "uint16": "H", "int32": "i", "uint32": "I", "float32": "f", "float64": "d"})
+
+
+def ply_file(fmt: str, header_extra: list[str], vprops: list[tuple[str, str]], vrows, face_lists, face_scalars, frows, extra=(), nl="\n") -> bytes:
+    """A PLY file: ``vprops`` (type, name) rows ``vrows``; faces with the lists ``face_lists`` (count type,
+    item type, name) then the scalars ``face_scalars`` (type, name), each row ``frows`` a tuple of one list
+    per list property then the scalars; ``extra`` elements (name, props, rows) after the faces."""
+    head = ["ply", f"format {fmt} 1.0", *header_extra, f"element vertex {len(vrows)}"]
+    head += [f"property {t} {n}" for t, n in vprops] + [f"element face {len(frows)}"]
+    head += [f"property list {c} {i} {n}" for c, i, n in face_lists] + [f"property {t} {n}" for t, n in face_scalars]
+    for name, props, rows in extra:
+        head += [f"element {name} {len(rows)}"] + [f"property {t} {n}" for t, n in props]
+    head.append("end_header")
+    out = bytearray((nl.join(head) + nl).encode())
+    if fmt == "ascii":
+        lines = [" ".join(str(x) for x in r) for r in vrows]
+        for row in frows:
+            lists, scalars = row[: len(face_lists)], row[len(face_lists) :]
+            lines.append(" ".join(" ".join(str(x) for x in [len(li), *li]) for li in lists) + "".join(f" {x}" for x in scalars))
+        for _, _, rows in extra:
+            lines += [" ".join(str(x) for x in r) for r in rows]
+        return bytes(out) + (nl.join(lines) + nl).encode()
+    import struct
+
+    order = "<" if fmt == "binary_little_endian" else ">"
+    for r in vrows:
+        out += struct.pack(order + "".join(_STRUCT[t] for t, _ in vprops), *r)
+    for row in frows:
+        lists, scalars = row[: len(face_lists)], row[len(face_lists) :]
+        for (c, i, _), li in zip(face_lists, lists, strict=True):
+            out += struct.pack(order + _STRUCT[c] + _STRUCT[i] * len(li), len(li), *li)
+        out += struct.pack(order + "".join(_STRUCT[t] for t, _ in face_scalars), *scalars)
+    for _, props, rows in extra:
+        for r in rows:
+            out += struct.pack(order + "".join(_STRUCT[t] for t, _ in props), *r)
+    return bytes(out)
+
+
+XYZ = [("float", "x"), ("float", "y"), ("float", "z")]
+NXYZ = [("float", "nx"), ("float", "ny"), ("float", "nz")]
+RGBA8 = [("uchar", "red"), ("uchar", "green"), ("uchar", "blue"), ("uchar", "alpha")]
+
+
+def _rgb8(k: int) -> tuple[int, int, int, int]:
+    return (40 * k) % 256, (90 + 7 * k) % 256, 255 - k, 255
+
+
+def ply_exporters(v, n, uv, polys):
+    """name: (file, has normals, has uvs, colours (n, 3) uchar or floats or None)."""
+    nv = len(v)
+    rgb = np.array([_rgb8(k)[:3] for k in range(nv)])
+    out = {}
+    # Blender 4.x: binary LE, x y z nx ny nz s t red green blue alpha, uchar/uint lists
+    rows = [(*v[k], *n[k], *uv[k], *_rgb8(k)) for k in range(nv)]
+    vprops = XYZ + NXYZ + [("float", "s"), ("float", "t")] + RGBA8
+    out["blender"] = (ply_file("binary_little_endian", ["comment Created in Blender version 4.1.0"], vprops, rows,
+                               [("uchar", "uint", "vertex_indices")], [], [(p,) for p in polys]), True, True, rgb)
+    # MeshLab: binary LE, normals and colours per vertex, a per-corner texcoord list, face flags and a material index
+    vprops = [("float", "x"), ("float", "y"), ("float", "z"), *NXYZ, *RGBA8, ("float", "quality")]
+    rows = [(*v[k], *n[k], *_rgb8(k), 0.5) for k in range(nv)]
+    frows = [(p, [c for i in p for c in uv[i]], 0, 3) for p in polys]
+    out["meshlab"] = (ply_file("binary_little_endian", ["comment VCGLIB generated", "comment TextureFile tex.png"], vprops, rows,
+                               [("uchar", "int", "vertex_indices"), ("uchar", "float", "texcoord")], [("int", "flags"), ("uchar", "material_index")], frows),
+                      True, True, rgb)
+    # a scanner (Stanford / Artec style): ASCII, confidence and intensity, vertex_index, edges, a camera
+    rows = [(*np.round(v[k], 6), 0.9, 0.25) for k in range(nv)]
+    extra = [("edge", [("int", "vertex1"), ("int", "vertex2")], [(0, 1), (1, 2)]),
+             ("camera", [("float", "view_px"), ("float", "view_py"), ("float", "view_pz")], [(0.0, 0.0, 5.0)])]
+    out["scanner"] = (ply_file("ascii", ["comment zipper output", "obj_info num_cols 640", "obj_info num_rows 480"],
+                               XYZ + [("float", "confidence"), ("float", "intensity")], rows, [("uchar", "int", "vertex_index")], [],
+                               [(p,) for p in polys], extra), False, False, None)
+    # an SGI-era big-endian tool: double positions, int counts, ushort indices, u v
+    rows = [(*v[k], *uv[k]) for k in range(nv)]
+    out["big_endian"] = (ply_file("binary_big_endian", [], [("double", "x"), ("double", "y"), ("double", "z"), ("float", "u"), ("float", "v")],
+                                  rows, [("int", "ushort", "vertex_indices")], [], [(p,) for p in polys]), False, True, None)
+    # photogrammetry (Windows): a CRLF header, texture_u/texture_v, float colours, uint counts and indices, a material element
+    frgb = np.round(rgb / 255.0, 4)
+    rows = [(*v[k], *uv[k], *frgb[k]) for k in range(nv)]
+    vprops = XYZ + [("float", "texture_u"), ("float", "texture_v"), ("float", "red"), ("float", "green"), ("float", "blue")]
+    extra = [("material", [("uchar", "ambient_red"), ("float", "ambient_coeff")], [(10, 0.5)])]
+    out["photogrammetry"] = (ply_file("binary_little_endian", ["comment Agisoft Metashape"], vprops, rows, [("uint", "uint", "vertex_indices")],
+                                      [], [(p,) for p in polys], extra, nl="\r\n"), False, True, frgb)
+    return out
+
+
+@pytest.mark.parametrize("exporter", ["blender", "meshlab", "scanner", "big_endian", "photogrammetry"])
+def test_ply_files_as_exporters_write_them_load_to_their_polygons(exporter):
+    from service.scene.plycolors import ply_vertex_colors, srgb_decode
+
+    v, n, uv, polys = polygons()
+    data, has_n, has_uv, colours = ply_exporters(v, n, uv, polys)[exporter]
+    mesh = load_mesh(data, "ply")
+    assert len(mesh.faces) == sum(len(p) - 2 for p in polys)
+    assert (mesh.normals is not None) == has_n and (mesh.uvs is not None) == has_uv
+    v_ref = np.round(v, 6) if exporter == "scanner" else v
+    ref = fan_corners(v_ref, n if has_n else None, uv if has_uv else None, polys)
+    np.testing.assert_allclose(loaded_corners(mesh, has_n, has_uv), ref, atol=2e-6)
+    assert area(mesh.vertices, mesh.faces) == pytest.approx(reference_area(v, polys), rel=1e-5)
+    if colours is not None and exporter != "meshlab":  # (MeshLab's per-corner uvs split vertices: colours are per file vertex)
+        got = ply_vertex_colors(data, len(mesh.vertices))
+        want = srgb_decode(colours / 255.0) if colours.dtype.kind == "i" else colours
+        np.testing.assert_allclose(got, want, atol=1e-6)
+
+
+def test_meshlab_per_corner_texcoords_were_dropped_silently():
+    """MeshLab writes a textured mesh's uvs per face corner (``property list uchar float texcoord``);
+    they were skipped as an unknown list: a textured MeshLab PLY rendered untextured. Now a vertex per
+    distinct (vertex, uv): a seam (one vertex, two uvs) becomes two vertices."""
+    v = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
+    frows = [([0, 1, 2], [0.0, 0.0, 1.0, 0.0, 1.0, 1.0]), ([0, 2, 3], [0.5, 0.5, 1.0, 1.0, 0.0, 1.0])]
+    for fmt in ("ascii", "binary_little_endian", "binary_big_endian"):
+        data = ply_file(fmt, [], XYZ, [tuple(p) for p in v], [("uchar", "int", "vertex_indices"), ("uchar", "float", "texcoord")], [], frows)
+        mesh = load_mesh(data, "ply")
+        assert len(mesh.vertices) == 5 and len(mesh.faces) == 2  # vertex 0 has two uvs
+        np.testing.assert_allclose(mesh.uvs[mesh.faces], [[[0, 0], [1, 0], [1, 1]], [[0.5, 0.5], [1, 1], [0, 1]]])
+        np.testing.assert_allclose(mesh.vertices[mesh.faces], v[[[0, 1, 2], [0, 2, 3]]])

@@ -229,6 +229,10 @@ def test_ply_with_polygons_of_several_sizes_and_extra_lists_reads_every_face(ord
     }
     for layout, (props, faces, before) in layouts.items():
         mesh = load_mesh(walked_ply(order, faces, props, before), "ply")
+        if layout == "uv list before":  # per-corner uvs (MeshLab's): a vertex per (vertex, uv), the same corners
+            np.testing.assert_allclose(mesh.vertices[mesh.faces], grid(4)[0][fans(polys)], atol=1e-6, err_msg=layout)
+            np.testing.assert_array_equal(mesh.uvs[mesh.faces], 0.5)
+            continue
         np.testing.assert_array_equal(mesh.faces, fans(polys), err_msg=layout)
         np.testing.assert_allclose(mesh.vertices, grid(4)[0], atol=1e-6, err_msg=layout)
 

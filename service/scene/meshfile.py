@@ -733,7 +733,7 @@ def _ply_binary_walk(data: bytes, elements: list, at: int, order: str) -> MeshDa
     the faces), the corners then gathered at once. A count below 3 or past the file's end is an error."""
     import struct
 
-    vertex = face = None
+    vertex = face = wedge_uv = None
     for name, count, props in elements:
         if not any(p[0] == "list" for p in props):
             records, at = _ply_fixed_records(data, name, count, props, at, order)
@@ -755,7 +755,8 @@ def _ply_binary_walk(data: bytes, elements: list, at: int, order: str) -> MeshDa
         target = next((i for i, p in enumerate(props) if name == "face" and p[0] == "list" and p[3] in indices), -1)
         if name == "face" and target < 0:
             raise MeshFileError("cannot parse PLY mesh: element 'face' has no vertex_indices list")
-        starts, corners = [], []
+        wedge = _wedge_list(props) if name == "face" else -1
+        starts, corners, uv_starts, uv_counts = [], [], [], []
         end = len(data)
         for k in range(count):
             for j, (counter, size) in enumerate(layout):
@@ -771,6 +772,9 @@ def _ply_binary_walk(data: bytes, elements: list, at: int, order: str) -> MeshDa
                         raise MeshFileError(f"the mesh file has faces with fewer than 3 vertices (face {k} has {c})")
                     starts.append(at)
                     corners.append(c)
+                elif j == wedge:
+                    uv_starts.append(at)
+                    uv_counts.append(c)
                 elif c < 0:
                     raise MeshFileError(f"cannot parse PLY mesh: {name} record {k} has a list of {c} entries")
                 at += c * size
@@ -778,7 +782,11 @@ def _ply_binary_walk(data: bytes, elements: list, at: int, order: str) -> MeshDa
                 raise MeshFileError(f"cannot parse PLY mesh: the header declares {count} {name} records, the file ends at record {k}")
         if name == "face":
             face = _gathered_fans(data, np.asarray(starts, np.int64), np.asarray(corners, np.int64), _ply_type(props[target][2], order))
-    return _ply_mesh(vertex, face)
+            if wedge >= 0:
+                wedge_uv = _wedge_uvs(
+                    corners, uv_counts, lambda: _gathered(data, np.asarray(uv_starts, np.int64), np.asarray(uv_counts, np.int64), _ply_type(props[wedge][2], order))
+                )
+    return _ply_mesh(vertex, face, wedge_uv)
 
 
 def _ply_ascii_walk(data: bytes, elements: list, at: int) -> MeshData:
@@ -788,7 +796,7 @@ def _ply_ascii_walk(data: bytes, elements: list, at: int) -> MeshData:
     before the faces) read a face claiming 255 corners as the triangle its line gave."""
     tokens = data[at:].split()
     pos, end = 0, len(tokens)
-    vertex = face = None
+    vertex = face = wedge_uv = None
     for name, count, props in elements:
         if not any(p[0] == "list" for p in props):
             names = [p[1] for p in props if len(p) == 2]
@@ -818,7 +826,8 @@ def _ply_ascii_walk(data: bytes, elements: list, at: int) -> MeshData:
         target = next((i for i, p in enumerate(props) if name == "face" and p[0] == "list" and p[3] in indices), -1)
         if name == "face" and target < 0:
             raise MeshFileError("cannot parse PLY mesh: element 'face' has no vertex_indices list")
-        starts, corners = [], []
+        wedge = _wedge_list(props) if name == "face" else -1
+        starts, corners, uv_starts, uv_counts = [], [], [], []
         ends = f"cannot parse PLY mesh: the header declares {count} {name} records, the file ends at record "
         try:
             for k in range(count):
@@ -837,6 +846,9 @@ def _ply_ascii_walk(data: bytes, elements: list, at: int) -> MeshData:
                     if j == target:
                         starts.append(pos)
                         corners.append(c)
+                    elif j == wedge:
+                        uv_starts.append(pos)
+                        uv_counts.append(c)
                     pos += c
                 if pos > end:
                     raise MeshFileError(ends + str(k))
@@ -854,7 +866,9 @@ def _ply_ascii_walk(data: bytes, elements: list, at: int) -> MeshData:
             except ValueError:
                 raise MeshFileError("cannot parse PLY mesh: a face index is not a whole number") from None
             face = _fans(values, offsets, cs)
-    return _ply_mesh(vertex, face)  # (numbers after the last element are ignored, as by the binary readers)
+            if wedge >= 0:
+                wedge_uv = _wedge_uvs(corners, uv_counts, lambda: _ascii_floats(tokens, uv_starts, uv_counts))
+    return _ply_mesh(vertex, face, wedge_uv)  # (numbers after the last element are ignored, as by the binary readers)
 
 
 def _fans(indices: np.ndarray, offsets: np.ndarray, corners: np.ndarray) -> np.ndarray:
@@ -885,8 +899,46 @@ def _corner_offsets(corners: np.ndarray) -> np.ndarray:
     return np.concatenate([[0], np.cumsum(corners)[:-1]]).astype(np.int64)
 
 
-def _ply_mesh(vertex, face) -> MeshData:
-    """The mesh of a binary PLY's vertex records and triangles."""
+_WEDGE_NAMES = ("texcoord", "texcoords", "texture_coordinates")
+
+
+def _wedge_list(props: list) -> int:
+    """The face property that holds per-corner texture coordinates (MeshLab's ``property list uchar float
+    texcoord``: u, v for each corner), or -1."""
+    return next((i for i, p in enumerate(props) if p[0] == "list" and len(p) == 4 and p[3] in _WEDGE_NAMES), -1)
+
+
+def _wedge_uvs(corners: list, uv_counts: list, read) -> np.ndarray | None:
+    """(triangles, 3, 2) uvs of the fan triangles' corners from a face's per-corner list (``read()`` its
+    numbers in face order), or None where a face's list is not two numbers per corner (then dropped)."""
+    cs, us = np.asarray(corners, np.int64), np.asarray(uv_counts, np.int64)
+    if len(cs) == 0 or len(us) != len(cs) or not np.array_equal(us, 2 * cs):
+        return None
+    uv = np.asarray(read(), np.float64).reshape(-1, 2)
+    ordinal = _fans(np.arange(int(cs.sum())), _corner_offsets(cs), cs)  # each triangle corner's place in the corner list
+    return uv[ordinal]
+
+
+def _gathered(data: bytes, starts: np.ndarray, counts: np.ndarray, itype: np.dtype) -> np.ndarray:
+    """The ``counts`` values of type ``itype`` at byte offsets ``starts`` of ``data``, concatenated."""
+    offsets = _corner_offsets(counts)
+    at = np.repeat(starts, counts) + (np.arange(int(counts.sum())) - np.repeat(offsets, counts)) * itype.itemsize
+    raw = np.frombuffer(data, np.uint8)
+    return raw[at[:, None] + np.arange(itype.itemsize)].copy().view(itype)[:, 0].astype(np.float64)
+
+
+def _ascii_floats(tokens: list, starts: list, counts: list) -> np.ndarray:
+    cs = np.asarray(counts, np.int64)
+    flat = np.repeat(np.asarray(starts, np.int64), cs) + np.arange(int(cs.sum())) - np.repeat(_corner_offsets(cs), cs)
+    try:
+        return np.array([tokens[i] for i in flat]).astype(np.float64)
+    except ValueError:
+        raise MeshFileError("cannot parse PLY mesh: a face texcoord is not a number") from None
+
+
+def _ply_mesh(vertex, face, wedge_uv: np.ndarray | None = None) -> MeshData:
+    """The mesh of a PLY's vertex records and triangles; ``wedge_uv`` (triangles, 3, 2): per-corner uvs
+    (MeshLab's face texcoord), used where the vertices have none: a vertex per distinct (vertex, uv)."""
     names: tuple[str, ...] = (vertex.dtype.names or ()) if vertex is not None else ()
     if vertex is None or face is None or not all(a in names for a in "xyz"):
         raise MeshFileError("cannot parse PLY mesh: no vertex x, y, z or no face element")
@@ -903,4 +955,9 @@ def _ply_mesh(vertex, face) -> MeshData:
             break
     if len(face) and (face.min() < 0 or face.max() >= len(v)):
         raise MeshFileError("the mesh file has face indices out of range")
+    if uvs is None and wedge_uv is not None and len(wedge_uv) == len(face):
+        keys = np.concatenate([face.reshape(-1, 1).astype(np.float64), wedge_uv.reshape(-1, 2)], 1)
+        uniq, inverse = np.unique(keys, axis=0, return_inverse=True)
+        src = uniq[:, 0].astype(np.int64)
+        return MeshData(v[src], inverse.reshape(-1, 3), None if normals is None else normals[src], uniq[:, 1:])
     return MeshData(vertices=v, faces=face, normals=normals, uvs=uvs)
