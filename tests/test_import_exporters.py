@@ -255,7 +255,11 @@ def test_polylines_points_and_free_form_lines_are_ignored_with_a_warning(reader)
         ("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 0 1 2\n", "line 4 ('f 0 1 2')", "vertex index is out of range"),
         ("v 0 0 0\nv 1 0 0\nv 1 1 0\nf -4 -3 -2\n", "line 4 ('f -4 -3 -2')", "vertex index is out of range"),
         ("v 0 0 0\nv 1 0 0\nv 1 1 0\nvt 0 0\nf 1/1 2/1 3/2\n", "line 5 ('f 1/1 2/1 3/2')", "texture coordinate index is out of range"),
-        ("v 0 0 0\nv 1 0 0\nv 1 1 0\nvn 0 0 1\nf 1//1 2//1 3//7\n", "line 5 ('f 1//1 2//1 3//7')", "normal index is out of range (the file has 1 vn lines"),
+        (
+            "v 0 0 0\nv 1 0 0\nv 1 1 0\nvn 0 0 1\nf 1//1 2//1 3//7\n",
+            "line 5 ('f 1//1 2//1 3//7')",
+            "normal index is out of range (the file has 1 vn lines",
+        ),
         ("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\nf 1 2\n", "line 5 ('f 1 2')", "fewer than 3 vertices"),
         ("\ufeffv 0 0 0\r\nv 1 0 0\r\nv 1 1 0\r\nf 1 2 5\r\n", "line 4 ('f 1 2 5')", "out of range"),
         ("v 0 0 0 # a\nv 1 0 0\n  v 1 1 0\nf 1 2 \\\n 4\n", "line 5 ('f 1 2  4')", "out of range"),
@@ -380,7 +384,9 @@ def test_quantized_meshes_as_gltf_transform_and_gltfpack_write_them(tmp_path):
     uv2 = b2.accessor(raw[:3].astype(np.uint8), "VEC2", 5121)
     b2.mesh([{"attributes": {"POSITION": pos2, "TEXCOORD_0": uv2}}])
     message = _refusal(lambda: _gltf(b2.doc([b2.node(mesh=0)]), tmp_path))
-    assert message.startswith("accessors[1].normalized (meshes[0].primitives[0].attributes.TEXCOORD_0): integer components must be normalized")
+    assert message.startswith(
+        "accessors[1].normalized (meshes[0].primitives[0].attributes.TEXCOORD_0): integer components must be normalized"
+    )
     assert "KHR_mesh_quantization" in message
 
 
@@ -440,7 +446,9 @@ _STRUCT = {"char": "b", "uchar": "B", "short": "h", "ushort": "H", "int": "i", "
 _STRUCT.update({"int8": "b", "uint8": "B", "int16": "h", "uint16": "H", "int32": "i", "uint32": "I", "float32": "f", "float64": "d"})
 
 
-def ply_file(fmt: str, header_extra: list[str], vprops: list[tuple[str, str]], vrows, face_lists, face_scalars, frows, extra=(), nl="\n") -> bytes:
+def ply_file(
+    fmt: str, header_extra: list[str], vprops: list[tuple[str, str]], vrows, face_lists, face_scalars, frows, extra=(), nl="\n"
+) -> bytes:
     """A PLY file: ``vprops`` (type, name) rows ``vrows``; faces with the lists ``face_lists`` (count type,
     item type, name) then the scalars ``face_scalars`` (type, name), each row ``frows`` a tuple of one list
     per list property then the scalars; ``extra`` elements (name, props, rows) after the faces."""
@@ -492,33 +500,96 @@ def ply_exporters(v, n, uv, polys):
     # Blender 4.x: binary LE, x y z nx ny nz s t red green blue alpha, uchar/uint lists
     rows = [(*v[k], *n[k], *uv[k], *_rgb8(k)) for k in range(nv)]
     vprops = XYZ + NXYZ + [("float", "s"), ("float", "t")] + RGBA8
-    out["blender"] = (ply_file("binary_little_endian", ["comment Created in Blender version 4.1.0"], vprops, rows,
-                               [("uchar", "uint", "vertex_indices")], [], [(p,) for p in polys]), True, True, rgb)
+    out["blender"] = (
+        ply_file(
+            "binary_little_endian",
+            ["comment Created in Blender version 4.1.0"],
+            vprops,
+            rows,
+            [("uchar", "uint", "vertex_indices")],
+            [],
+            [(p,) for p in polys],
+        ),
+        True,
+        True,
+        rgb,
+    )
     # MeshLab: binary LE, normals and colours per vertex, a per-corner texcoord list, face flags and a material index
     vprops = [("float", "x"), ("float", "y"), ("float", "z"), *NXYZ, *RGBA8, ("float", "quality")]
     rows = [(*v[k], *n[k], *_rgb8(k), 0.5) for k in range(nv)]
     frows = [(p, [c for i in p for c in uv[i]], 0, 3) for p in polys]
-    out["meshlab"] = (ply_file("binary_little_endian", ["comment VCGLIB generated", "comment TextureFile tex.png"], vprops, rows,
-                               [("uchar", "int", "vertex_indices"), ("uchar", "float", "texcoord")], [("int", "flags"), ("uchar", "material_index")], frows),
-                      True, True, rgb)
+    out["meshlab"] = (
+        ply_file(
+            "binary_little_endian",
+            ["comment VCGLIB generated", "comment TextureFile tex.png"],
+            vprops,
+            rows,
+            [("uchar", "int", "vertex_indices"), ("uchar", "float", "texcoord")],
+            [("int", "flags"), ("uchar", "material_index")],
+            frows,
+        ),
+        True,
+        True,
+        rgb,
+    )
     # a scanner (Stanford / Artec style): ASCII, confidence and intensity, vertex_index, edges, a camera
     rows = [(*np.round(v[k], 6), 0.9, 0.25) for k in range(nv)]
-    extra = [("edge", [("int", "vertex1"), ("int", "vertex2")], [(0, 1), (1, 2)]),
-             ("camera", [("float", "view_px"), ("float", "view_py"), ("float", "view_pz")], [(0.0, 0.0, 5.0)])]
-    out["scanner"] = (ply_file("ascii", ["comment zipper output", "obj_info num_cols 640", "obj_info num_rows 480"],
-                               XYZ + [("float", "confidence"), ("float", "intensity")], rows, [("uchar", "int", "vertex_index")], [],
-                               [(p,) for p in polys], extra), False, False, None)
+    extra = [
+        ("edge", [("int", "vertex1"), ("int", "vertex2")], [(0, 1), (1, 2)]),
+        ("camera", [("float", "view_px"), ("float", "view_py"), ("float", "view_pz")], [(0.0, 0.0, 5.0)]),
+    ]
+    out["scanner"] = (
+        ply_file(
+            "ascii",
+            ["comment zipper output", "obj_info num_cols 640", "obj_info num_rows 480"],
+            XYZ + [("float", "confidence"), ("float", "intensity")],
+            rows,
+            [("uchar", "int", "vertex_index")],
+            [],
+            [(p,) for p in polys],
+            extra,
+        ),
+        False,
+        False,
+        None,
+    )
     # an SGI-era big-endian tool: double positions, int counts, ushort indices, u v
     rows = [(*v[k], *uv[k]) for k in range(nv)]
-    out["big_endian"] = (ply_file("binary_big_endian", [], [("double", "x"), ("double", "y"), ("double", "z"), ("float", "u"), ("float", "v")],
-                                  rows, [("int", "ushort", "vertex_indices")], [], [(p,) for p in polys]), False, True, None)
+    out["big_endian"] = (
+        ply_file(
+            "binary_big_endian",
+            [],
+            [("double", "x"), ("double", "y"), ("double", "z"), ("float", "u"), ("float", "v")],
+            rows,
+            [("int", "ushort", "vertex_indices")],
+            [],
+            [(p,) for p in polys],
+        ),
+        False,
+        True,
+        None,
+    )
     # photogrammetry (Windows): a CRLF header, texture_u/texture_v, float colours, uint counts and indices, a material element
     frgb = np.round(rgb / 255.0, 4)
     rows = [(*v[k], *uv[k], *frgb[k]) for k in range(nv)]
     vprops = XYZ + [("float", "texture_u"), ("float", "texture_v"), ("float", "red"), ("float", "green"), ("float", "blue")]
     extra = [("material", [("uchar", "ambient_red"), ("float", "ambient_coeff")], [(10, 0.5)])]
-    out["photogrammetry"] = (ply_file("binary_little_endian", ["comment Agisoft Metashape"], vprops, rows, [("uint", "uint", "vertex_indices")],
-                                      [], [(p,) for p in polys], extra, nl="\r\n"), False, True, frgb)
+    out["photogrammetry"] = (
+        ply_file(
+            "binary_little_endian",
+            ["comment Agisoft Metashape"],
+            vprops,
+            rows,
+            [("uint", "uint", "vertex_indices")],
+            [],
+            [(p,) for p in polys],
+            extra,
+            nl="\r\n",
+        ),
+        False,
+        True,
+        frgb,
+    )
     return out
 
 
@@ -548,8 +619,109 @@ def test_meshlab_per_corner_texcoords_were_dropped_silently():
     v = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
     frows = [([0, 1, 2], [0.0, 0.0, 1.0, 0.0, 1.0, 1.0]), ([0, 2, 3], [0.5, 0.5, 1.0, 1.0, 0.0, 1.0])]
     for fmt in ("ascii", "binary_little_endian", "binary_big_endian"):
-        data = ply_file(fmt, [], XYZ, [tuple(p) for p in v], [("uchar", "int", "vertex_indices"), ("uchar", "float", "texcoord")], [], frows)
+        data = ply_file(
+            fmt, [], XYZ, [tuple(p) for p in v], [("uchar", "int", "vertex_indices"), ("uchar", "float", "texcoord")], [], frows
+        )
         mesh = load_mesh(data, "ply")
         assert len(mesh.vertices) == 5 and len(mesh.faces) == 2  # vertex 0 has two uvs
         np.testing.assert_allclose(mesh.uvs[mesh.faces], [[[0, 0], [1, 0], [1, 1]], [[0.5, 0.5], [1, 1], [0, 1]]])
         np.testing.assert_allclose(mesh.vertices[mesh.faces], v[[[0, 1, 2], [0, 2, 3]]])
+
+
+def _glb(doc: dict, blob: bytes) -> bytes:
+    """A GLB as three.js' GLTFExporter and Sketchfab write it: the JSON chunk padded with spaces, the BIN
+    chunk with zeros to 4 bytes (the buffer's byteLength the unpadded length)."""
+    import json
+    import struct
+
+    js = json.dumps(doc).encode()
+    js += b" " * (-len(js) % 4)
+    binp = blob + b"\0" * (-len(blob) % 4)
+    total = 12 + 8 + len(js) + 8 + len(binp)
+    return (
+        b"glTF"
+        + struct.pack("<II", 2, total)
+        + struct.pack("<II", len(js), 0x4E4F534A)
+        + js
+        + struct.pack("<II", len(binp), 0x004E4942)
+        + binp
+    )
+
+
+def test_a_glb_as_three_js_and_sketchfab_write_it(tmp_path):
+    """One mesh of five primitives with their own materials: 8-, 16- and 32-bit indices, a strip, a fan,
+    one without indices; emissive strength, a texture transform, an image file whose uri has
+    percent-escapes and one as a data: URI; a camera without aspectRatio; a padded BIN chunk of an odd
+    length; an unknown optional extension. Every triangle against the brute-force strips and fans; the
+    only warnings are the ones these features deserve."""
+    import base64
+
+    from gltf_builder import GltfBuilder, png_bytes
+
+    b = GltfBuilder()
+    quad = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], np.float32)
+    pos = [b.accessor(quad + [2 * k, 0, 0], "VEC3") for k in range(6)]
+    uv = b.accessor([[0, 0], [1, 0], [1, 1], [0, 1]], "VEC2")
+    i8 = b.accessor([0, 1, 2, 0, 2, 3], "SCALAR", 5121)
+    i16 = b.accessor([0, 1, 2, 0, 2, 3], "SCALAR", 5123)
+    i32 = b.accessor([0, 1, 2, 0, 2, 3], "SCALAR", 5125)
+    strip = b.accessor([1, 2, 0, 3], "SCALAR", 5123)  # (1 2 0), (0 2 3) after the turn
+    prims = [
+        {"attributes": {"POSITION": pos[0], "TEXCOORD_0": uv}, "indices": i8, "material": 0},
+        {"attributes": {"POSITION": pos[1], "TEXCOORD_0": uv}, "indices": i16, "material": 1},
+        {"attributes": {"POSITION": pos[2]}, "indices": i32, "material": 2},
+        {"attributes": {"POSITION": pos[3]}, "indices": strip, "mode": 5, "material": 2},
+        {"attributes": {"POSITION": pos[4]}, "mode": 6, "material": 2},
+    ]
+    b.mesh(prims, "Sketchfab_model")
+    b.blob += b"\x01"  # an odd length: the BIN chunk padded past byteLength
+    cam = b.node(camera=0, translation=[5.0, 0.5, 8.0])
+    d = b.doc([b.node(mesh=0), cam])
+    del d["buffers"][0]["uri"]
+    (tmp_path / "base color.png").write_bytes(png_bytes())
+    d["images"] = [{"uri": "base%20color.png"}, {"uri": "data:image/png;base64," + base64.b64encode(png_bytes(rgb=(1, 2, 3))).decode()}]
+    d["textures"] = [{"source": 0}, {"source": 1}]
+    transform = {"KHR_texture_transform": {"offset": [0.5, 0.0], "scale": [2.0, 2.0]}}
+    d["materials"] = [
+        {"name": "painted", "pbrMetallicRoughness": {"baseColorTexture": {"index": 0, "extensions": transform}}, "doubleSided": True},
+        {
+            "name": "screen",
+            "pbrMetallicRoughness": {"baseColorTexture": {"index": 1}},
+            "doubleSided": True,
+            "emissiveFactor": [1.0, 0.5, 0.25],
+            "extensions": {"KHR_materials_emissive_strength": {"emissiveStrength": 4.0}},
+        },
+        {"name": "plain", "pbrMetallicRoughness": {"baseColorFactor": [0.2, 0.4, 0.6, 1.0]}, "doubleSided": True},
+    ]
+    d["cameras"] = [{"type": "perspective", "perspective": {"yfov": 0.6, "znear": 0.1}}]
+    d["extensionsUsed"] = ["KHR_texture_transform", "KHR_materials_emissive_strength", "EXT_vendor_thing"]
+    d["extensionsRequired"] = []
+    result = _gltf(None, tmp_path, "model.glb", _glb(d, bytes(b.blob)))
+    shapes = result.scene["shapes"]
+    assert [s["material"] for s in shapes] == ["painted", "screen", "plain", "plain", "plain"]
+    fans = [[0, 1, 2], [0, 2, 3]]
+    for k, s in enumerate(shapes):
+        np.testing.assert_allclose(s["vertices"], quad + [2 * k, 0, 0])
+        assert s["indices"] == ([[1, 2, 0], [0, 2, 3]] if k == 3 else fans)
+        assert area(np.asarray(s["vertices"]), np.asarray(s["indices"])) == pytest.approx(1.0)
+    gl_uv = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
+    np.testing.assert_allclose(shapes[0]["uvs"], np.stack([gl_uv[:, 0] * 2 + 0.5, 1 - gl_uv[:, 1] * 2], 1))
+    np.testing.assert_allclose(shapes[1]["emission"], [4.0, 2.0, 1.0])
+    assert "base color.png" in result.files and any(name.startswith("gltf-images/image1") for name in result.files)
+    assert result.scene["camera"]["fov"] == pytest.approx(np.degrees(0.6)) and result.scene["film"] == {"width": 640, "height": 480}
+    # (the emitting "screen" lights the scene: no added environment)
+    assert result.warnings == ["extensionsUsed[2]: the optional extension 'EXT_vendor_thing' is not supported; ignored"]
+    d["extensionsRequired"] = ["EXT_vendor_thing"]
+    message = _refusal(lambda: _gltf(None, tmp_path, "model.glb", _glb(d, bytes(b.blob))))
+    assert message.startswith("extensionsRequired[0]: the extension 'EXT_vendor_thing' is not supported")
+
+
+def test_a_windows_tool_obj_renders_its_square(tmp_path):
+    """The kernels see the file's square: a BOM, CRLF, trailing comments, a quad and a polyline (before:
+    the BOM made it 'face indices out of range', the trailing comments 'a number does not parse')."""
+    from surface_render import assert_covers_square, render_alpha
+
+    corners = [(-0.5, -0.5, 0.0), (0.5, -0.5, 0.0), (0.5, 0.5, 0.0), (-0.5, 0.5, 0.0)]
+    text = "\ufeff# exported\r\nmtllib a b.mtl\r\no Sq\r\n" + "".join(f"v {a} {b} {c} # corner\r\n" for a, b, c in corners)
+    (tmp_path / "sq.obj").write_bytes((text + "s 0\r\nusemtl M\r\nf 1 2 3 4\r\nl 1 3\r\n").encode())
+    assert_covers_square(render_alpha({"type": "mesh", "file": str(tmp_path / "sq.obj")}), 0.5)

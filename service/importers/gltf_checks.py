@@ -17,6 +17,7 @@ from __future__ import annotations
 import base64
 import binascii
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -120,7 +121,7 @@ def _view(doc: dict, bv_index, where: str) -> tuple[int, int, int]:
     view = element(doc, "bufferViews", bv_index, where)
     bv_path = f"bufferViews[{bv_index}]"
     buffer_index = view.get("buffer")
-    buffer = element(doc, "buffers", buffer_index, f"{bv_path}.buffer")
+    buffer = element(doc, "buffers", buffer_index, f"{bv_path}.buffer")  # (an int index, or refused)
     buffer_length = integer(buffer.get("byteLength"), f"buffers[{buffer_index}].byteLength", 1)
     view_offset = integer(view.get("byteOffset", 0), f"{bv_path}.byteOffset")
     view_length = integer(view.get("byteLength"), f"{bv_path}.byteLength", 1)
@@ -129,7 +130,7 @@ def _view(doc: dict, bv_index, where: str) -> tuple[int, int, int]:
             f"{bv_path}: bytes [{view_offset}, {view_offset + view_length}) lie past the end of buffers[{buffer_index}] "
             f"({buffer_length} bytes)"
         )
-    return buffer_index, view_offset, view_length
+    return cast(int, buffer_index), view_offset, view_length
 
 
 def _sparse(doc: dict, acc: dict, path: str, count: int, elem: int) -> Sparse:
@@ -152,7 +153,9 @@ def _sparse(doc: dict, acc: dict, path: str, count: int, elem: int) -> Sparse:
         buffer_index, view_offset, view_length = _view(doc, part.get("bufferView"), f"{where}.{name}.bufferView")
         offset = integer(part.get("byteOffset", 0), f"{where}.{name}.byteOffset")
         if offset + n * size > view_length:
-            raise ImportRefused(f"{where}.{name}: {n} elements of {size} bytes from byte {offset} run past its buffer view ({view_length} bytes)")
+            raise ImportRefused(
+                f"{where}.{name}: {n} elements of {size} bytes from byte {offset} run past its buffer view ({view_length} bytes)"
+            )
         places.append((buffer_index, view_offset + offset))
     return Sparse(n, COMPONENTS[itype], places[0][0], places[0][1], places[1][0], places[1][1])
 
@@ -213,7 +216,8 @@ def decode_accessor(layout: Layout, buffers: dict[int, bytes]) -> np.ndarray:
         bad = np.flatnonzero(at >= layout.count)
         if len(bad):
             raise ImportRefused(
-                f"accessors[{layout.index}].sparse.indices: [{int(bad[0])}] = {int(at[bad[0]])} is past the accessor's {layout.count} elements"
+                f"accessors[{layout.index}].sparse.indices: [{int(bad[0])}] = {int(at[bad[0]])} "
+                f"is past the accessor's {layout.count} elements"
             )
         out[at] = np.frombuffer(buffers[sp.value_buffer], dt, sp.count * layout.width, sp.value_start).reshape(-1, layout.width)
     if layout.normalized and layout.component_type in NORMALIZED_SCALE:

@@ -309,7 +309,8 @@ def _obj_fast(data: bytes, max_triangles: int | None = None) -> MeshData:
             data, scanned = plain, _obj_scan_c(plain, max_triangles=max_triangles)
     v, vt, vn, idx, corners = scanned if scanned is not None else _obj_scan_numpy(data)
     if not np.all(np.isfinite(v)):
-        raise MeshFileError(f"{_obj_line(data, 'v', int(np.flatnonzero(~np.isfinite(v).all(1))[0]))}: a vertex coordinate is non-finite (nan or inf)")
+        line = _obj_line(data, "v", int(np.flatnonzero(~np.isfinite(v).all(1))[0]))
+        raise MeshFileError(f"{line}: a vertex coordinate is non-finite (nan or inf)")
     try:
         mesh = _obj_mesh(v, vt, vn, idx, corners)
     except _BadCorner as e:
@@ -782,10 +783,9 @@ def _ply_binary_walk(data: bytes, elements: list, at: int, order: str) -> MeshDa
                 raise MeshFileError(f"cannot parse PLY mesh: the header declares {count} {name} records, the file ends at record {k}")
         if name == "face":
             face = _gathered_fans(data, np.asarray(starts, np.int64), np.asarray(corners, np.int64), _ply_type(props[target][2], order))
-            if wedge >= 0:
-                wedge_uv = _wedge_uvs(
-                    corners, uv_counts, lambda: _gathered(data, np.asarray(uv_starts, np.int64), np.asarray(uv_counts, np.int64), _ply_type(props[wedge][2], order))
-                )
+            if wedge >= 0 and _wedges_fit(corners, uv_counts):
+                uv_type = _ply_type(props[wedge][2], order)
+                wedge_uv = _wedge_uvs(corners, _gathered(data, np.asarray(uv_starts, np.int64), np.asarray(uv_counts, np.int64), uv_type))
     return _ply_mesh(vertex, face, wedge_uv)
 
 
@@ -866,8 +866,8 @@ def _ply_ascii_walk(data: bytes, elements: list, at: int) -> MeshData:
             except ValueError:
                 raise MeshFileError("cannot parse PLY mesh: a face index is not a whole number") from None
             face = _fans(values, offsets, cs)
-            if wedge >= 0:
-                wedge_uv = _wedge_uvs(corners, uv_counts, lambda: _ascii_floats(tokens, uv_starts, uv_counts))
+            if wedge >= 0 and _wedges_fit(corners, uv_counts):
+                wedge_uv = _wedge_uvs(corners, _ascii_floats(tokens, uv_starts, uv_counts))
     return _ply_mesh(vertex, face, wedge_uv)  # (numbers after the last element are ignored, as by the binary readers)
 
 
@@ -908,13 +908,16 @@ def _wedge_list(props: list) -> int:
     return next((i for i, p in enumerate(props) if p[0] == "list" and len(p) == 4 and p[3] in _WEDGE_NAMES), -1)
 
 
-def _wedge_uvs(corners: list, uv_counts: list, read) -> np.ndarray | None:
-    """(triangles, 3, 2) uvs of the fan triangles' corners from a face's per-corner list (``read()`` its
-    numbers in face order), or None where a face's list is not two numbers per corner (then dropped)."""
-    cs, us = np.asarray(corners, np.int64), np.asarray(uv_counts, np.int64)
-    if len(cs) == 0 or len(us) != len(cs) or not np.array_equal(us, 2 * cs):
-        return None
-    uv = np.asarray(read(), np.float64).reshape(-1, 2)
+def _wedges_fit(corners: list, uv_counts: list) -> bool:
+    """Whether every face's per-corner uv list holds two numbers per corner (else the lists are dropped)."""
+    return len(corners) > 0 and len(uv_counts) == len(corners) and np.array_equal(np.asarray(uv_counts), 2 * np.asarray(corners))
+
+
+def _wedge_uvs(corners: list, values: np.ndarray) -> np.ndarray:
+    """(triangles, 3, 2) uvs of the fan triangles' corners from the faces' per-corner lists' ``values`` (in
+    face order, two per corner: `_wedges_fit`)."""
+    cs = np.asarray(corners, np.int64)
+    uv = np.asarray(values, np.float64).reshape(-1, 2)
     ordinal = _fans(np.arange(int(cs.sum())), _corner_offsets(cs), cs)  # each triangle corner's place in the corner list
     return uv[ordinal]
 
