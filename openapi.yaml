@@ -9513,10 +9513,12 @@ components:
       additionalProperties: false
       properties:
         format:
-          description: 'gltf: a .gltf or .glb; mitsuba: a Mitsuba 3 .xml'
+          description: 'gltf: a .gltf or .glb; mitsuba: a Mitsuba 3 .xml; obj: a Wavefront .obj (its .mtl files and textures
+            in files)'
           enum:
           - gltf
           - mitsuba
+          - obj
           title: Format
           type: string
         asset:

@@ -226,7 +226,7 @@ def import_file(
     defines: list[str] | None = _DEFINES,
     fps: float = _FPS,
 ):
-    """Convert a glTF 2.0 or Mitsuba 3 scene into a clfarm scene JSON and the files it needs; prints the warnings."""
+    """Convert a glTF 2.0, Mitsuba 3 or Wavefront OBJ (+MTL) scene into a clfarm scene JSON and the files it needs; prints the warnings."""
     from .importers.cli_commands import import_to, options_of
 
     written = import_to(file, output, options_of(spp, resolution, camera, integrator, defines, fps), _settings(ctx).limits)
@@ -372,7 +372,7 @@ def submit(
     defines: list[str] | None = _DEFINES,
     fps: float = _FPS,
 ):
-    """Upload the files the scene names (meshes, textures, volume grid) and submit it (a .gltf/.glb/.xml is
+    """Upload the files the scene names (meshes, textures, volume grid) and submit it (a .gltf/.glb/.xml/.obj is
     imported first); prints the job id."""
     from .importers import format_of
     from .importers.cli_commands import options_of, submit_importable
@@ -1018,7 +1018,7 @@ def render(
     defines: list[str] | None = _DEFINES,
     fps: float = _FPS,
 ):
-    """Render a scene to an EXR (a .gltf/.glb/.xml is imported first): through the configured farm, or a temporary local one."""
+    """Render a scene to an EXR (a .gltf/.glb/.xml/.obj is imported first): through the configured farm, or a temporary local one."""
     settings = _settings(ctx)
     if scene.suffix.lower() == ".json" and not (resolution or camera or integrator or defines):
         # a clfarm scene without import options: the importers (glTF, Mitsuba; ~a third of

@@ -725,3 +725,128 @@ def test_a_windows_tool_obj_renders_its_square(tmp_path):
     text = "\ufeff# exported\r\nmtllib a b.mtl\r\no Sq\r\n" + "".join(f"v {a} {b} {c} # corner\r\n" for a, b, c in corners)
     (tmp_path / "sq.obj").write_bytes((text + "s 0\r\nusemtl M\r\nf 1 2 3 4\r\nl 1 3\r\n").encode())
     assert_covers_square(render_alpha({"type": "mesh", "file": str(tmp_path / "sq.obj")}), 0.5)
+
+
+# ---- OBJ + MTL scenes -------------------------------------------------------------------
+
+BLENDER_MTL = """# Blender 4.1.0 MTL File: 'my scene.blend'
+# www.blender.org
+
+newmtl Material.001
+Ns 250.000000
+Ka 1.000000 1.000000 1.000000
+Kd 0.800000 0.200000 0.100000
+Ks 0.500000 0.500000 0.500000
+Ke 0.000000 0.000000 0.000000
+Ni 1.450000
+d 1.000000
+illum 2
+map_Kd -s 2 2 1 -o 0.5 0 0 textures\\wood grain.png
+norm textures/normal.png
+map_Bump -bm 0.5 bump.png
+
+newmtl Material.002
+Pr 0.350000
+Pm 1.000000
+Kd 0.9 0.9 0.9
+Ke 2.0 1.0 0.5
+d 0.5
+illum 7
+"""
+
+
+def test_an_obj_with_its_mtl_imports_as_blender_wrote_it(tmp_path):
+    """`clfarm import` of a Blender OBJ + MTL: one mesh per material (usemtl switching inside an object),
+    Kd/Ks/Ns → blinn_phong with its texture (-s/-o as scale/offset, a Windows backslash path, a space in
+    the name), norm → normal map, a height map dropped (warning), Pr/Pm → gltf_pbr with Ke's emission,
+    d < 1 opaque (warning); each part's geometry the brute-force fans of its polygons; rendered."""
+    from gltf_builder import png_bytes
+
+    from service.importers import import_path, write_imported
+    from service.scene import validate_scene
+    from worker.assets import AssetSource
+    from worker.render import render_frame
+
+    v, n, uv, polys = geometry = polygons()
+    (tmp_path / "model.obj").write_bytes(blender_obj(*geometry))
+    (tmp_path / "my scene.mtl").write_text(BLENDER_MTL)
+    (tmp_path / "textures").mkdir()
+    for name in ("textures/wood grain.png", "textures/normal.png", "bump.png"):
+        (tmp_path / name).write_bytes(png_bytes())
+    result, source = import_path(tmp_path / "model.obj")
+    scene = result.scene
+    assert [(s["name"], s["material"]) for s in scene["shapes"]] == [("Material.001", "Material.001"), ("Material.002", "Material.002")]
+    first, second = scene["materials"]["Material.001"], scene["materials"]["Material.002"]
+    assert first["type"] == "blinn_phong" and first["exponent"] == 250.0 and first["ks"] == pytest.approx([0.2, 0.5, 0.5])
+    assert first["kd"] == {
+        "type": "image",
+        "file": "textures/wood grain.png",
+        "colorspace": "srgb",
+        "scale": [2.0, 2.0],
+        "offset": [0.5, 0.0],
+    }
+    assert first["normal_map"] == {"type": "image", "file": "textures/normal.png", "colorspace": "linear"}
+    assert second == {"type": "gltf_pbr", "base_color": [0.9, 0.9, 0.9], "metallic": 1.0, "roughness": 0.35}
+    assert scene["shapes"][1]["emission"] == [1.0, 1.0, 0.5]  # (Ke clamped to [0, 1] per channel)
+    assert sorted(result.warnings) == sorted(
+        [
+            "model.obj: material 'Material.001': map_Bump (line 15) dropped: a height map (clfarm takes normal maps: 'norm')",
+            "model.obj: material 'Material.001': map_Kd replaces Kd [0.8, 0.2, 0.1] (clfarm's kd texture is not multiplied by a colour)",
+            "model.obj: material 'Material.001': Kd + Ks > 1: Ks lowered to [0.2, 0.5, 0.5] (energy conservation)",
+            "model.obj: material 'Material.002': d 0.5 (dissolve) rendered opaque (clfarm has no partial transparency)",
+            "model.obj has no camera (OBJ holds none): added one that frames the whole scene",
+        ]
+    ), result.warnings
+    write_imported(result, source, tmp_path / "out" / "scene.json")
+    loaded = [load_mesh(tmp_path / "out" / s["file"], "ply") for s in scene["shapes"]]
+    first_polys = [p for k, p in enumerate(polys) if k < 6 or k == len(polys) - 1]
+    second_polys = [p for k, p in enumerate(polys) if 6 <= k < len(polys) - 1]
+    for mesh, part in zip(loaded, (first_polys, second_polys), strict=True):
+        np.testing.assert_allclose(loaded_corners(mesh, True, True), fan_corners(v, np.round(n, 4), uv, part), atol=2e-5)
+    assert validate_scene(scene)
+    scene["film"], scene["integrator"]["spp"] = {"width": 16, "height": 12}, 2
+    image, _ = render_frame(validate_scene(scene), AssetSource(base_dir=tmp_path / "out"))
+    assert np.isfinite(image.rgba).all() and image.rgba[..., :3].mean() > 0.01
+
+
+def test_an_obj_without_its_mtl_or_materials_still_imports_with_warnings(tmp_path):
+    """Maya's mtllib missing, a usemtl the library lacks, a texture file missing: warnings, defaults."""
+    from service.importers import import_path
+
+    (tmp_path / "a.obj").write_bytes(maya_obj(*polygons()))
+    result, _ = import_path(tmp_path / "a.obj")
+    assert result.scene["materials"] == {"default": {"type": "diffuse", "reflectance": [0.8, 0.8, 0.8]}}
+    assert "a.obj: mtllib 'pCube1.mtl' not found: its materials are a diffuse 0.8" in result.warnings
+    assert "a.obj: usemtl 'initialShadingGroup': no such material in the MTL files; a diffuse 0.8 used" in result.warnings
+    (tmp_path / "pCube1.mtl").write_text(
+        "newmtl initialShadingGroup\nillum 4\nKd 0.00 0.00 0.00\nNi 1.00\nmap_Kd -clamp on file_missing.png\n"
+    )
+    result, _ = import_path(tmp_path / "a.obj")
+    assert result.scene["materials"]["initialShadingGroup"] == {"type": "dielectric", "ior": 1.5}
+    assert any("map_Kd (line 5): 'file_missing.png' not found; dropped" in w for w in result.warnings), result.warnings
+    assert any("Ni 1 with illum 4 (refraction): ior 1.5 used" in w for w in result.warnings)
+
+
+def test_an_obj_scene_submitted_over_rest_is_converted_by_the_farm(api_farm):
+    """REST `{"import": {"format": "obj", ...}}`: the farm reads the uploaded OBJ, its MTL and texture."""
+    from gltf_builder import png_bytes
+
+    with httpx.Client(base_url=api_farm.url, timeout=30) as http:
+        up = {
+            name: http.post("/v1/assets", content=body).json()["sha256"]
+            for name, body in (
+                ("model.obj", blender_obj(*polygons())),
+                ("my scene.mtl", BLENDER_MTL.encode()),
+                ("textures/wood grain.png", png_bytes()),
+                ("textures/normal.png", png_bytes()),
+                ("bump.png", png_bytes()),
+            )
+        }
+        files = {k: s for k, s in up.items() if k != "model.obj"}
+        body = {"import": {"format": "obj", "asset": up["model.obj"], "files": files, "name": "model.obj"}, "overrides": {"spp": 1}}
+        r = http.post("/v1/jobs", json=body)
+        assert r.status_code == 201, r.text
+        assert "model.obj has no camera (OBJ holds none): added one that frames the whole scene" in r.json()["warnings"]
+        stored = http.get(f"/v1/jobs/{r.json()['id']}/scene").json()
+        assert [s["material"] for s in stored["shapes"]] == ["Material.001", "Material.002"]
+        http.delete(f"/v1/jobs/{r.json()['id']}")

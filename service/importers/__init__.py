@@ -1,7 +1,7 @@
 """Importers: users' glTF 2.0 and Mitsuba 3 XML scenes → clfarm scenes (the control plane; no OpenCL).
 
 `import_bytes` is the one entry point the CLI and the API share: the format
-(``gltf`` for .gltf/.glb, ``mitsuba`` for .xml), the file's bytes, the
+(``gltf`` for .gltf/.glb, ``mitsuba`` for .xml, ``obj`` for .obj with its .mtl), the file's bytes, the
 `sources` source its references are read through (the scene's folder, or
 the job's uploaded files), the farm's `Limits` and the user's `Options`. It
 returns an `ImportResult` (the clfarm scene dict, the files it needs, the
@@ -22,10 +22,11 @@ from ..scene import DEFAULT_LIMITS, Limits
 from .errors import ImportRefused
 from .gltf import import_gltf
 from .mitsuba import import_mitsuba
+from .obj import import_obj
 from .result import FileEntry, ImportResult, Options, parse_defines, parse_resolution
 from .sources import FolderSource, Source, UploadedSource
 
-FORMATS = {".gltf": "gltf", ".glb": "gltf", ".xml": "mitsuba"}
+FORMATS = {".gltf": "gltf", ".glb": "gltf", ".xml": "mitsuba", ".obj": "obj"}
 
 __all__ = [
     "FORMATS",
@@ -45,7 +46,7 @@ __all__ = [
 
 
 def format_of(path: str | Path) -> str | None:
-    """``gltf`` or ``mitsuba`` for an importable file name, else None (a clfarm scene JSON)."""
+    """``gltf``, ``mitsuba`` or ``obj`` for an importable file name, else None (a clfarm scene JSON)."""
     return FORMATS.get(Path(path).suffix.lower())
 
 
@@ -59,11 +60,13 @@ def import_bytes(
     key: str | None = None,
 ) -> ImportResult:
     options = options or Options()
-    if fmt not in ("gltf", "mitsuba"):
-        raise ImportRefused(f"import.format: '{fmt}' is not gltf or mitsuba")
+    if fmt not in ("gltf", "mitsuba", "obj"):
+        raise ImportRefused(f"import.format: '{fmt}' is not gltf, mitsuba or obj")
     try:
         if fmt == "gltf":
             return import_gltf(data, label, source, limits, options)
+        if fmt == "obj":
+            return import_obj(data, label, source, limits, options)
         return import_mitsuba(data, label, source, limits, options, key)
     except ImportRefused:
         raise
@@ -78,7 +81,7 @@ def import_path(path: Path, limits: Limits = DEFAULT_LIMITS, options: Options | 
     path = Path(path)
     fmt = format_of(path)
     if fmt is None:
-        raise ImportRefused(f"{path}: not a .gltf, .glb or .xml file")
+        raise ImportRefused(f"{path}: not a .gltf, .glb, .xml or .obj file")
     try:
         data = path.read_bytes()
     except OSError as e:

@@ -37,7 +37,9 @@ MAX_FILES = 10_000
 # -- the request's documentation (OpenAPI); `convert_import` checks the body itself, naming each field ------------
 class ImportSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    format: Literal["gltf", "mitsuba"] = Field(description="gltf: a .gltf or .glb; mitsuba: a Mitsuba 3 .xml")
+    format: Literal["gltf", "mitsuba", "obj"] = Field(
+        description="gltf: a .gltf or .glb; mitsuba: a Mitsuba 3 .xml; obj: a Wavefront .obj (its .mtl files and textures in files)"
+    )
     asset: str = Field(pattern="^[0-9a-f]{64}$", description="sha256 of the uploaded scene file")
     files: dict[str, str] = Field(default_factory=dict, description="every file it references: its relative URI -> the upload's sha256")
     name: str | None = Field(default=None, max_length=200, description="the original file's name (messages, the scene's name)")
@@ -67,7 +69,7 @@ class ImportRequest(BaseModel):
 
 
 _SHA = set("0123456789abcdef")
-FORMATS = ("gltf", "mitsuba")
+FORMATS = ("gltf", "mitsuba", "obj")
 
 
 def is_import(doc) -> bool:
@@ -110,7 +112,7 @@ def convert_import(
         if not usable(sha):
             raise ImportRefused(f"{uri}: unknown asset {sha} (upload it with POST /v1/assets)")
     source = UploadedSource(files, read_asset)
-    label = req.get("name", "scene.glb" if fmt == "gltf" else "scene.xml")
+    label = req.get("name", {"gltf": "scene.glb", "obj": "scene.obj"}.get(fmt, "scene.xml"))
     if not isinstance(label, str) or not 0 < len(label) <= 200 or "/" in label or "\\" in label:
         raise ImportRefused("import.name: must be a file name (1-200 characters, no slashes)")
     result = import_bytes(fmt, read_asset(asset), label, source, limits, Options.from_overrides(doc.get("overrides")))

@@ -300,6 +300,15 @@ def _obj_vectors(buf, starts, ends, mask, skip: int, width: int, what: str) -> n
 
 
 def _obj_fast(data: bytes, max_triangles: int | None = None) -> MeshData:
+    data, v, vt, vn, idx, corners = _obj_scanned(data, max_triangles)
+    mesh = _obj_mesh_named(data, v, vt, vn, idx, corners)
+    notes = _obj_ignored(data) + _concave_note(data, v, idx, corners)
+    return MeshData(mesh.vertices, mesh.faces, mesh.normals, mesh.uvs, notes)
+
+
+def _obj_scanned(data: bytes, max_triangles: int | None):
+    """(the plain file, v, vt, vn, corner rows, corners per face): `_obj_scan_numpy`'s arrays, read by the
+    C scanner where it takes the file, the coordinates checked finite (the line named)."""
     if data.startswith(_BOM):  # (Windows tools write one; it hid the first line's ``v``)
         data = data[3:]
     scanned = _obj_scan_c(data, max_triangles=max_triangles)
@@ -311,15 +320,86 @@ def _obj_fast(data: bytes, max_triangles: int | None = None) -> MeshData:
     if not np.all(np.isfinite(v)):
         line = _obj_line(data, "v", int(np.flatnonzero(~np.isfinite(v).all(1))[0]))
         raise MeshFileError(f"{line}: a vertex coordinate is non-finite (nan or inf)")
+    return data, v, vt, vn, idx, corners
+
+
+def _obj_mesh_named(data: bytes, v, vt, vn, idx, corners) -> MeshData:
+    """`_obj_mesh`, an out-of-range corner named by its line."""
     try:
-        mesh = _obj_mesh(v, vt, vn, idx, corners)
+        return _obj_mesh(v, vt, vn, idx, corners)
     except _BadCorner as e:
         raise MeshFileError(
             f"{_obj_line(data, 'f', e.face)}: a corner's {e.what} index is out of range (the file has {e.have}; "
             "OBJ indices count from 1, negative ones back from the last defined)"
         ) from None
+
+
+@dataclass
+class ObjParts:
+    """An OBJ file's faces grouped by the material ``usemtl`` names before them (None: none named yet),
+    in the order the materials first appear; each part's vertices are the ones its faces use."""
+
+    parts: list[tuple[str | None, MeshData]]
+    mtllibs: list[str]  # the ``mtllib`` lines' text, in order (a name may hold spaces: Blender's)
+    warnings: tuple[str, ...]
+
+
+def load_obj_parts(source: str | Path | bytes, max_coordinate: float | None = None, max_triangles: int | None = None) -> ObjParts:
+    """The OBJ scene importer's reader (service/importers/obj.py): `load_mesh`'s triangles, split by
+    material. A file of mixed corner layouts (trimesh's) is one part under its first material (warning)."""
+    data = _read(source)
+    named = "" if isinstance(source, (bytes, bytearray)) else f"{source}: "
+    try:
+        try:
+            data, v, vt, vn, idx, corners = _obj_scanned(data, max_triangles)
+        except _Unsupported:
+            data = _obj_plain(data[3:] if data.startswith(_BOM) else data)
+            materials, mtllibs = _obj_statements(data)
+            whole = _checked(_load_general(data, "obj"), max_coordinate)
+            note = "faces of several corner layouts (v, v/t, v//n, v/t/n) mixed: one part, one material"
+            return ObjParts([(materials[0][1] if materials else None, whole)], mtllibs, (note,))
+        _obj_mesh_named(data, v, vt, vn, idx, corners)  # (every corner checked, the line named)
+        materials, mtllibs = _obj_statements(data)
+        _, _, _, kinds = _obj_lines(data)
+        names: list[str | None] = [None] + [name for _, name in materials]
+        # each face's usemtl: 0 before any, k after the k-th
+        which = np.searchsorted(np.asarray([row for row, _ in materials], np.int64), np.flatnonzero(kinds["f"]))
+        order: list[str | None] = []
+        ks, first = np.unique(which, return_index=True)
+        for k in ks[np.argsort(first)]:
+            if names[int(k)] not in order:
+                order.append(names[int(k)])
+        parts = []
+        for label in order:
+            faces = np.isin(which, [k for k, name in enumerate(names) if name == label])
+            mesh = _obj_mesh(v, vt, vn, idx[np.repeat(faces, corners)], corners[faces])
+            parts.append((label, _checked(_compact(mesh), max_coordinate)))
+    except MeshFileError as e:
+        raise MeshFileError(f"{named}{e}") from None
     notes = _obj_ignored(data) + _concave_note(data, v, idx, corners)
-    return MeshData(mesh.vertices, mesh.faces, mesh.normals, mesh.uvs, notes)
+    return ObjParts(parts, mtllibs, notes)
+
+
+def _obj_statements(data: bytes) -> tuple[list[tuple[int, str]], list[str]]:
+    """((row, name) of each ``usemtl`` line, the text of each ``mtllib`` line) of a plain OBJ file."""
+    buf, starts, ends, _ = _obj_lines(data)
+    pad = np.frombuffer(data + b"\n" * 8, np.uint8)
+    found: dict[str, list] = {"usemtl": [], "mtllib": []}
+    for key in found:
+        hit = _WS[pad[starts + len(key)]]
+        for j, byte in enumerate(key.encode()):
+            hit &= pad[starts + j] == byte
+        for row in np.flatnonzero(hit):
+            text = bytes(buf[starts[row] + len(key) : ends[row]]).decode("utf-8", "replace").strip()
+            found[key].append((int(row), text))
+    return found["usemtl"], [text for _, text in found["mtllib"] if text]
+
+
+def _compact(mesh: MeshData) -> MeshData:
+    """The mesh with only the vertices its faces use."""
+    used, faces = np.unique(mesh.faces, return_inverse=True)
+    pick = lambda a: None if a is None else a[used]  # noqa: E731
+    return MeshData(mesh.vertices[used], faces.reshape(-1, 3), pick(mesh.normals), pick(mesh.uvs))
 
 
 _BOM = b"\xef\xbb\xbf"
