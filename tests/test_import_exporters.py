@@ -850,3 +850,28 @@ def test_an_obj_scene_submitted_over_rest_is_converted_by_the_farm(api_farm):
         stored = http.get(f"/v1/jobs/{r.json()['id']}/scene").json()
         assert [s["material"] for s in stored["shapes"]] == ["Material.001", "Material.002"]
         http.delete(f"/v1/jobs/{r.json()['id']}")
+
+
+def test_obj_vertex_colours_as_meshlab_writes_them_become_the_meshes_colours(tmp_path):
+    """``v x y z r g b`` (MeshLab: its sRGB bytes / 255): the imported parts carry them (vertex_colors, the
+    derived PLY's linear floats, sRGB-decoded as PLY's integer colours are); `load_mesh` keeps geometry."""
+    from service.importers import import_path, write_imported
+    from service.scene import validate_scene
+    from service.scene.plycolors import ply_vertex_colors, srgb_decode
+
+    v, n, uv, polys = polygons()
+    rgb = np.random.default_rng(4).integers(0, 256, (len(v), 3)) / 255.0
+    lines = [f"v {a:.6f} {b:.6f} {c:.6f} {r:.6f} {g:.6f} {bl:.6f}" for (a, b, c), (r, g, bl) in zip(v, rgb, strict=True)]
+    lines += ["f " + " ".join(str(i + 1) for i in p) for p in polys]
+    (tmp_path / "scan.obj").write_text("\n".join(lines) + "\n")
+    result, source = import_path(tmp_path / "scan.obj")
+    (shape,) = result.scene["shapes"]
+    assert shape["vertex_colors"] is True
+    validate_scene(result.scene)
+    write_imported(result, source, tmp_path / "out" / "scene.json")
+    data = (tmp_path / "out" / shape["file"]).read_bytes()
+    mesh = load_mesh(data, "ply")
+    colours = ply_vertex_colors(data, len(mesh.vertices))
+    match = np.argmin(np.linalg.norm(mesh.vertices[:, None] - v[None], axis=2), axis=1)  # each part vertex's file vertex
+    np.testing.assert_allclose(colours, srgb_decode(np.round(rgb[match], 6)), atol=1e-6)
+    assert load_mesh(tmp_path / "scan.obj", "obj").colors is None

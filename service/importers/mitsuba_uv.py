@@ -135,13 +135,14 @@ def turned_ply(data: bytes) -> bytes:
 
 def ply_bytes(mesh: MeshData, source: bytes | None = None) -> bytes:
     """``mesh`` as a binary PLY (doubles: positions, normals and uvs exactly as given), with the vertex colours
-    of ``source`` (the PLY it was read from) where it has one per vertex."""
+    of ``source`` (the PLY it was read from) where it has one per vertex, else the mesh's own ``colors``
+    (an OBJ's, linear floats)."""
     columns = [("x", mesh.vertices[:, 0]), ("y", mesh.vertices[:, 1]), ("z", mesh.vertices[:, 2])]
     if mesh.normals is not None:
         columns += [("nx", mesh.normals[:, 0]), ("ny", mesh.normals[:, 1]), ("nz", mesh.normals[:, 2])]
     if mesh.uvs is not None:
         columns += [("u", mesh.uvs[:, 0]), ("v", mesh.uvs[:, 1])]
-    rgb = None
+    rgb = mesh.colors  # (an OBJ's vertex colours, linear)
     if source is not None:
         try:
             rgb = ply_vertex_colors(source, len(mesh.vertices))

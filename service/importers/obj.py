@@ -59,6 +59,8 @@ class _ObjImport:
                     shape["emission"] = mapped.emission
                     if mapped.emission_texture is not None:
                         shape["emission_texture"] = mapped.emission_texture
+            if mesh.colors is not None:  # (written into the PLY as linear floats)
+                shape["vertex_colors"] = True
             file = _unique(f"obj-meshes/{_safe(key)}.ply", taken)
             self.files[file] = FileEntry(data=ply_bytes(mesh))
             shape["file"] = file

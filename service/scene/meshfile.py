@@ -55,6 +55,7 @@ class MeshData:
     normals: np.ndarray | None  # (n, 3) float64 or None
     uvs: np.ndarray | None = None  # (n, 2) float64 or None
     warnings: tuple[str, ...] = ()  # what the file holds that the mesh leaves out (OBJ lines, concave polygons)
+    colors: np.ndarray | None = None  # (n, 3) linear RGB: an OBJ's ``v x y z r g b`` (`load_obj_parts` only)
 
 
 def _triangulate(faces) -> np.ndarray:
@@ -174,7 +175,7 @@ def _checked(mesh: MeshData, max_coordinate: float | None) -> MeshData:
     uv = mesh.uvs
     if uv is not None and (uv.shape != (len(v), 2) or not np.all(np.isfinite(uv))):
         uv = None
-    return MeshData(vertices=v, faces=np.asarray(f, np.int64), normals=n, uvs=uv, warnings=mesh.warnings)
+    return MeshData(vertices=v, faces=np.asarray(f, np.int64), normals=n, uvs=uv, warnings=mesh.warnings, colors=mesh.colors)
 
 
 # ---- fast paths: numpy over the whole file, no Python loop per vertex or face ----------
@@ -369,11 +370,15 @@ def load_obj_parts(source: str | Path | bytes, max_coordinate: float | None = No
         for k in ks[np.argsort(first)]:
             if names[int(k)] not in order:
                 order.append(names[int(k)])
+        colors = _obj_colors(data, len(v))
+        vc = v if colors is None else np.concatenate([v, colors], 1)  # (the colours ride along as columns)
         parts = []
         for label in order:
             faces = np.isin(which, [k for k, name in enumerate(names) if name == label])
-            mesh = _obj_mesh(v, vt, vn, idx[np.repeat(faces, corners)], corners[faces])
-            parts.append((label, _checked(_compact(mesh), max_coordinate)))
+            mesh = _compact(_obj_mesh(vc, vt, vn, idx[np.repeat(faces, corners)], corners[faces]))
+            if colors is not None:
+                mesh.colors, mesh.vertices = mesh.vertices[:, 3:], np.ascontiguousarray(mesh.vertices[:, :3])
+            parts.append((label, _checked(mesh, max_coordinate)))
     except MeshFileError as e:
         raise MeshFileError(f"{named}{e}") from None
     notes = _obj_ignored(data) + _concave_note(data, v, idx, corners)
@@ -393,6 +398,25 @@ def _obj_statements(data: bytes) -> tuple[list[tuple[int, str]], list[str]]:
             text = bytes(buf[starts[row] + len(key) : ends[row]]).decode("utf-8", "replace").strip()
             found[key].append((int(row), text))
     return found["usemtl"], [text for _, text in found["mtllib"] if text]
+
+
+def _obj_colors(data: bytes, n_vertices: int) -> np.ndarray | None:
+    """(n, 3) linear RGB of ``v x y z r g b`` lines (MeshLab, ZBrush exports, photogrammetry tools), or None
+    where not every ``v`` line has them (6 or 7 numbers). The numbers are display colours in [0, 1], as the
+    tools that write them mean them (MeshLab writes its sRGB bytes / 255; Blender's importer reads them as
+    sRGB): clamped, then decoded by the sRGB transfer function, as PLY's integer colours are."""
+    buf, starts, ends, kinds = _obj_lines(data)
+    first = np.flatnonzero(kinds["v"])[:1]
+    if not len(first) or len(bytes(buf[starts[first[0]] : ends[first[0]]]).split()) < 7:
+        return None
+    body, n = _body(buf, starts, ends, kinds["v"], 1)
+    _, counts = _per_line_tokens(body, n)
+    if n != n_vertices or not np.isin(counts, (6, 7)).all():
+        return None
+    flat = _numbers(body)
+    at = np.cumsum(counts) - counts
+    rgb = np.clip(flat[at[:, None] + np.arange(3, 6)], 0.0, 1.0)
+    return np.where(rgb <= 0.04045, rgb / 12.92, ((rgb + 0.055) / 1.055) ** 2.4)
 
 
 def _compact(mesh: MeshData) -> MeshData:
