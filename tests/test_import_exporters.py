@@ -875,3 +875,25 @@ def test_obj_vertex_colours_as_meshlab_writes_them_become_the_meshes_colours(tmp
     match = np.argmin(np.linalg.norm(mesh.vertices[:, None] - v[None], axis=2), axis=1)  # each part vertex's file vertex
     np.testing.assert_allclose(colours, srgb_decode(np.round(rgb[match], 6)), atol=1e-6)
     assert load_mesh(tmp_path / "scan.obj", "obj").colors is None
+
+
+def test_blender_objects_with_and_without_uvs_in_one_file_keep_their_own_uvs(tmp_path):
+    """Blender writes a UV-mapped object's ``f 1/1/1`` and an unmapped one's ``f 5//1`` into one file:
+    the file went to trimesh, whose one mesh drops every uv, and the OBJ scene import made it one part
+    under one material. Now the numpy reader takes mixed corners: each material's part keeps its own."""
+    from service.importers import import_path
+
+    text = (
+        "mtllib m.mtl\no Mapped\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nvn 0 0 1\n"
+        "usemtl textured\nf 1/1/1 2/2/1 3/3/1 4/4/1\no Plain\nv 0 0 1\nv 2 0 1\nv 2 2 1\nvn 0 0 1\nusemtl plain\nf 5//2 6//2 7//2\n"
+    )
+    (tmp_path / "two.obj").write_text(text)
+    (tmp_path / "m.mtl").write_text("newmtl textured\nKd 1 1 1\nnewmtl plain\nKd 0.5 0.5 0.5\n")
+    mesh = load_mesh(tmp_path / "two.obj", "obj")
+    assert len(mesh.faces) == 3 and mesh.uvs is None and mesh.normals is not None
+    result, source = import_path(tmp_path / "two.obj")
+    assert [s["material"] for s in result.scene["shapes"]] == ["textured", "plain"]
+    parts = meshfile.load_obj_parts(tmp_path / "two.obj").parts
+    np.testing.assert_allclose(parts[0][1].uvs[parts[0][1].faces], [[[0, 0], [1, 0], [1, 1]], [[0, 0], [1, 1], [0, 1]]])
+    assert parts[1][1].uvs is None and area(parts[1][1].vertices, parts[1][1].faces) == pytest.approx(2.0)
+    assert not [w for w in result.warnings if "layout" in w]

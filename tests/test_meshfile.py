@@ -109,12 +109,13 @@ def test_bad_obj_files_are_refused_with_the_reason(data, message):
         load_mesh(data, "obj")
 
 
-def test_obj_layouts_the_fast_reader_leaves_alone_still_load():
-    """Corners of two layouts in one file: trimesh reads them."""
+def test_obj_layouts_the_c_scanner_leaves_alone_still_load():
+    """Corners of two layouts in one file: the numpy reader reads them (trimesh did), as trimesh does."""
     data = b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nvt 0 0\nf 1/1 2/1 3/1\nf 2 4 3\n"
-    with pytest.raises(meshfile._Unsupported):
-        meshfile._obj_fast(data)
-    assert len(load_mesh(data, "obj").faces) == 2
+    assert meshfile._obj_scan_c(data) is None
+    ours = load_mesh(data, "obj")
+    assert len(ours.faces) == 2 and ours.uvs is None  # (one face has none: the mesh has none)
+    np.testing.assert_allclose(corners(ours), corners(general(data, "obj")), atol=1e-6)
 
 
 def ply_bytes(v, faces, nrm=None, uv=None, order="<", extra_face_prop=False, index_type="int") -> bytes:

@@ -15,8 +15,8 @@ record (each list at its own length; its corners gathered at once), and so is
 an ASCII PLY, as the stream of numbers it is, once its face lines have been
 checked to hold the corners they claim. An OBJ's byte order mark is dropped, and
 ``#`` comments after data, indented lines and ``\\`` continuations are made plain
-(`_obj_plain`, line numbers kept) before the scanners read it; the rest (OBJ mixing
-corner layouts) goes through trimesh. An OBJ error names the line (``line 12
+(`_obj_plain`, line numbers kept) before the scanners read it; faces mixing corner
+layouts (v, v/t, v//n, v/t/n) are read by the numpy reader's slower pass (`_mixed_corners`). An OBJ error names the line (``line 12
 ('f 1 2 9'): a corner's vertex index is out of range``).
 
 Polygons are triangulated by the loader; vertex normals are kept when the
@@ -614,12 +614,16 @@ def _obj_scan_numpy(data: bytes):
     slash = np.flatnonzero(arr == ord("/"))
     per_token = np.bincount(np.searchsorted(ts, slash, side="right") - 1, minlength=len(ts))
     k = int(per_token[0]) + 1 if len(ts) else 1
-    if (per_token != k - 1).any() or k > 3:
-        raise _Unsupported  # corners of several layouts (v, v/t, v//n, v/t/n) in one file
-    flat = _integers(body.replace(b"//", b"/0/").replace(b"/", b" "))
-    if len(flat) != len(ts) * k:
-        raise MeshFileError("cannot parse OBJ mesh: a face index is not an integer")
-    idx = flat.reshape(-1, k)  # one row per corner: v [t [n]], 1-based, 0: absent
+    if (per_token > 2).any():
+        raise MeshFileError("cannot parse OBJ mesh: a face corner has more than three fields (v/t/n)")
+    if (per_token != k - 1).any():
+        idx = _mixed_corners(body, len(ts))
+        k = 3
+    else:
+        flat = _integers(body.replace(b"//", b"/0/").replace(b"/", b" "))
+        if len(flat) != len(ts) * k:
+            raise MeshFileError("cannot parse OBJ mesh: a face index is not an integer")
+        idx = flat.reshape(-1, k)  # one row per corner: v [t [n]], 1-based, 0: absent
     # negative indices count back from the last element defined before the face's line
     line_f = np.repeat(np.arange(n_f), corners)
     before = [np.cumsum(kinds[name])[fmask][line_f] for name in ("v", "vt", "vn")[:k]]
@@ -627,6 +631,21 @@ def _obj_scan_numpy(data: bytes):
         col = idx[:, j]
         idx[:, j] = np.where(col < 0, before[j] + col, col - 1)
     return v, vt, vn, idx, corners
+
+
+def _mixed_corners(body: bytes, n_corners: int) -> np.ndarray:
+    """(corners, 3) v/t/n fields of faces whose corners mix layouts (Blender writes a UV-mapped object's
+    ``f 1/1/1`` and an unmapped one's ``f 5//1`` into one file), 0 where a field is absent. A Python pass
+    over the corners (rare files; trimesh read them before, and triangulated and dropped attributes its way)."""
+    rows = np.zeros((n_corners, 3), np.int64)
+    try:
+        for i, token in enumerate(body.split()):
+            for j, field in enumerate(token.split(b"/")):
+                if field:
+                    rows[i, j] = int(field)
+    except ValueError:
+        raise MeshFileError("cannot parse OBJ mesh: a face index is not an integer") from None
+    return rows
 
 
 def _obj_mesh(v, vt, vn, idx, corners) -> MeshData:
