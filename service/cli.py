@@ -375,7 +375,7 @@ def submit(
     """Upload the files the scene names (meshes, textures, volume grid) and submit it (a .gltf/.glb/.xml/.obj is
     imported first); prints the job id."""
     from .importers import format_of
-    from .importers.cli_commands import options_of, submit_importable
+    from .importers.cli_commands import options_of, show_warnings, submit_importable
 
     settings = _settings(ctx)
     with _client(settings) as client:
@@ -386,6 +386,7 @@ def submit(
             res = submit_importable(client, scene, options, settings.limits, priority, client_token, require_tags)
         else:
             res = _submit(settings, client, scene, priority, spp, client_token, allow_outside, no_cache, require_tags, frames)
+            show_warnings(res.get("warnings") or [])  # (what the farm's mesh readers left out, naming the shape and line)
         out.print(res["id"])
         if wait:
             raise typer.Exit(_report_end(_watch(client, res["id"])))

@@ -897,3 +897,18 @@ def test_blender_objects_with_and_without_uvs_in_one_file_keep_their_own_uvs(tmp
     np.testing.assert_allclose(parts[0][1].uvs[parts[0][1].faces], [[[0, 0], [1, 0], [1, 1]], [[0, 0], [1, 1], [0, 1]]])
     assert parts[1][1].uvs is None and area(parts[1][1].vertices, parts[1][1].faces) == pytest.approx(2.0)
     assert not [w for w in result.warnings if "layout" in w]
+
+
+def test_clfarm_submit_prints_what_the_farm_read_a_mesh_file_without(api_farm, tmp_path):
+    """`clfarm submit scene.json` naming an OBJ with a polyline: the farm's warning on stderr."""
+    import json
+
+    from inprocess_cli import clfarm_in_process
+
+    (tmp_path / "lines.obj").write_bytes(b"v 0 0 0\nv 1 0 0\nv 1 1 0\nl 1 2\nf 1 2 3\n")
+    scene = tiny_scene()
+    scene["shapes"].append({"type": "mesh", "file": "lines.obj"})
+    (tmp_path / "scene.json").write_text(json.dumps(scene))
+    r = clfarm_in_process("submit", tmp_path / "scene.json", env={"CLFARM_URL": api_farm.url})
+    assert r.exit_code == 0, r.stderr
+    assert "shapes[3].asset: line 4: 1 'l' line(s) (polylines) ignored" in " ".join(r.stderr.split())
