@@ -787,7 +787,7 @@ def test_an_obj_with_its_mtl_imports_as_blender_wrote_it(tmp_path):
     }
     assert first["normal_map"] == {"type": "image", "file": "textures/normal.png", "colorspace": "linear"}
     assert second == {"type": "gltf_pbr", "base_color": [0.9, 0.9, 0.9], "metallic": 1.0, "roughness": 0.35}
-    assert scene["shapes"][1]["emission"] == [1.0, 1.0, 0.5]  # (Ke clamped to [0, 1] per channel)
+    assert scene["shapes"][1]["emission"] == [2.0, 1.0, 0.5]  # (Ke: radiance, Blender's colour × strength)
     assert sorted(result.warnings) == sorted(
         [
             "model.obj: material 'Material.001': map_Bump (line 15) dropped: a height map (clfarm takes normal maps: 'norm')",

@@ -121,12 +121,12 @@ def map_mtl(m: MtlMaterial, where: str, texture) -> Mapped:
     warn = out.warnings.append
     val = m.values
 
-    def rgb(key: str, default: list[float]) -> list[float]:
+    def rgb(key: str, default: list[float], top: float = 1.0) -> list[float]:
         v = val.get(key)
         if not v:
             return default
         c = (v * 3)[:3] if len(v) == 1 else (v + v[-1:] * 2)[:3]
-        return [min(max(float(x), 0.0), 1.0) for x in c]
+        return [min(max(float(x), 0.0), top) for x in c]
 
     def scalar(key: str, default: float) -> float:
         return float(val[key][0]) if val.get(key) else default
@@ -163,7 +163,7 @@ def map_mtl(m: MtlMaterial, where: str, texture) -> Mapped:
         mat = {"type": "diffuse", "reflectance": color_tex if color_tex is not None else kd}
         if color_tex is not None and kd not in ([1.0, 1.0, 1.0], [0.8, 0.8, 0.8]):
             warn(f"{where}: map_Kd replaces Kd {kd} (clfarm's reflectance texture is not multiplied by a colour)")
-    ke = rgb("ke", [0.0, 0.0, 0.0])
+    ke = rgb("ke", [0.0, 0.0, 0.0], top=1e6)  # (radiance: Blender writes colour × strength)
     if max(ke) > 0.0:
         out.emission = ke
         if "map_ke" in maps:
