@@ -263,6 +263,9 @@ def test_polylines_points_and_free_form_lines_are_ignored_with_a_warning(reader)
         ("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\nf 1 2\n", "line 5 ('f 1 2')", "fewer than 3 vertices"),
         ("\ufeffv 0 0 0\r\nv 1 0 0\r\nv 1 1 0\r\nf 1 2 5\r\n", "line 4 ('f 1 2 5')", "out of range"),
         ("v 0 0 0 # a\nv 1 0 0\n  v 1 1 0\nf 1 2 \\\n 4\n", "line 5 ('f 1 2  4')", "out of range"),
+        ("v 0 0 0\nv 1 0 0\nv 1 1 0\nvt 0.5\nf 1/1 2/1 3/1\n", "line 4 ('vt 0.5')", "a 'vt' line has fewer than 2 numbers"),
+        ("v 0 0 0\nv 1 0 0\nv 1 1.0.0 0\nf 1 2 3\n", "line 3 ('v 1 1.0.0 0')", "a 'v' line does not parse"),
+        ("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\nf 1 2 x3\n", "line 5 ('f 1 2 x3')", "not an integer"),
     ],
 )
 def test_bad_obj_files_are_refused_naming_the_line(body, line, message, reader):

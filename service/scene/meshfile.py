@@ -291,11 +291,17 @@ def _obj_vectors(buf, starts, ends, mask, skip: int, width: int, what: str) -> n
     if n == 0:
         return np.zeros((0, width))
     _, counts = _per_line_tokens(body, n)
+    rows = np.flatnonzero(mask)
     if (counts < width).any():
-        raise MeshFileError(f"cannot parse OBJ mesh: a '{what}' line has fewer than {width} numbers")
-    flat = _numbers(body)
+        row = int(rows[np.flatnonzero(counts < width)[0]])
+        raise MeshFileError(f"{_row_text(buf, starts, ends, row)}: cannot parse OBJ mesh: a '{what}' line has fewer than {width} numbers")
+    try:
+        flat = _numbers(body)
+    except MeshFileError:
+        flat = np.zeros(0)
     if len(flat) != counts.sum():
-        raise MeshFileError(f"cannot parse OBJ mesh: a '{what}' line does not parse")
+        line = _row_text(buf, starts, ends, _first_unparsed(buf, starts, ends, rows, skip))
+        raise MeshFileError(f"{line}: cannot parse OBJ mesh: a '{what}' line does not parse")
     first = np.cumsum(counts) - counts
     return flat[first[:, None] + np.arange(width)[None, :]]
 
@@ -463,12 +469,28 @@ def _comment_after_data(data: bytes) -> bool:
     return False
 
 
+def _row_text(buf: np.ndarray, starts: np.ndarray, ends: np.ndarray, row: int) -> str:
+    """'line L (`text`)' of line ``row`` (0-based) of a file split by `_obj_lines`."""
+    text = bytes(buf[starts[row] : ends[row]]).decode("utf-8", "replace").strip()
+    return f"line {row + 1} ({text[:60]!r})"
+
+
+def _first_unparsed(buf: np.ndarray, starts: np.ndarray, ends: np.ndarray, rows: np.ndarray, skip: int, kind=float) -> int:
+    """The first of ``rows`` whose numbers (after ``skip`` bytes; ``int``: face corners' v/t/n fields) do
+    not all parse (an error's line; a Python pass, on the error path only)."""
+    for row in rows:
+        words = bytes(buf[starts[row] + skip : ends[row]]).split()
+        try:
+            [kind(f) for w in words for f in (w.split(b"/") if kind is int else [w]) if f or kind is float]
+        except ValueError:
+            return int(row)
+    return int(rows[0])
+
+
 def _obj_line(data: bytes, kind: str, n: int) -> str:
     """'line L (`text`)' of the ``n``-th (0-based) line of ``kind`` ('v', 'f', …) of a plain OBJ file."""
     buf, starts, ends, kinds = _obj_lines(data)
-    row = int(np.flatnonzero(kinds[kind])[n])
-    text = bytes(buf[starts[row] : ends[row]]).decode("utf-8", "replace").strip()
-    return f"line {row + 1} ({text[:60]!r})"
+    return _row_text(buf, starts, ends, int(np.flatnonzero(kinds[kind])[n]))
 
 
 # element lines OBJ defines that a triangle mesh has no use for, with what they hold
@@ -616,14 +638,18 @@ def _obj_scan_numpy(data: bytes):
     k = int(per_token[0]) + 1 if len(ts) else 1
     if (per_token > 2).any():
         raise MeshFileError("cannot parse OBJ mesh: a face corner has more than three fields (v/t/n)")
-    if (per_token != k - 1).any():
-        idx = _mixed_corners(body, len(ts))
-        k = 3
-    else:
-        flat = _integers(body.replace(b"//", b"/0/").replace(b"/", b" "))
-        if len(flat) != len(ts) * k:
-            raise MeshFileError("cannot parse OBJ mesh: a face index is not an integer")
-        idx = flat.reshape(-1, k)  # one row per corner: v [t [n]], 1-based, 0: absent
+    try:
+        if (per_token != k - 1).any():
+            idx = _mixed_corners(body, len(ts))
+            k = 3
+        else:
+            flat = _integers(body.replace(b"//", b"/0/").replace(b"/", b" "))
+            if len(flat) != len(ts) * k:
+                raise MeshFileError("cannot parse OBJ mesh: a face index is not an integer")
+            idx = flat.reshape(-1, k)  # one row per corner: v [t [n]], 1-based, 0: absent
+    except MeshFileError:
+        row = _first_unparsed(buf, starts, ends, np.flatnonzero(fmask), 1, int)
+        raise MeshFileError(f"{_row_text(buf, starts, ends, row)}: cannot parse OBJ mesh: a face index is not an integer") from None
     # negative indices count back from the last element defined before the face's line
     line_f = np.repeat(np.arange(n_f), corners)
     before = [np.cumsum(kinds[name])[fmask][line_f] for name in ("v", "vt", "vn")[:k]]
