@@ -609,7 +609,7 @@ def test_ply_files_as_exporters_write_them_load_to_their_polygons(exporter):
     ref = fan_corners(v_ref, n if has_n else None, uv if has_uv else None, polys)
     np.testing.assert_allclose(loaded_corners(mesh, has_n, has_uv), ref, atol=2e-6)
     assert area(mesh.vertices, mesh.faces) == pytest.approx(reference_area(v, polys), rel=1e-5)
-    if colours is not None and exporter != "meshlab":  # (MeshLab's per-corner uvs split vertices: colours are per file vertex)
+    if colours is not None:  # (MeshLab's per-corner uvs agree at each vertex here: no vertex is split, the order kept)
         got = ply_vertex_colors(data, len(mesh.vertices))
         want = srgb_decode(colours / 255.0) if colours.dtype.kind == "i" else colours
         np.testing.assert_allclose(got, want, atol=1e-6)
@@ -629,6 +629,19 @@ def test_meshlab_per_corner_texcoords_were_dropped_silently():
         assert len(mesh.vertices) == 5 and len(mesh.faces) == 2  # vertex 0 has two uvs
         np.testing.assert_allclose(mesh.uvs[mesh.faces], [[[0, 0], [1, 0], [1, 1]], [[0.5, 0.5], [1, 1], [0, 1]]])
         np.testing.assert_allclose(mesh.vertices[mesh.faces], v[[[0, 1, 2], [0, 2, 3]]])
+    from service.scene.plycolors import ply_vertex_colors
+
+    coloured = ply_file(
+        "ascii",
+        [],
+        XYZ + RGBA8[:3],
+        [(*p, 200, 100, 50) for p in v],
+        [("uchar", "int", "vertex_indices"), ("uchar", "float", "texcoord")],
+        [],
+        frows,
+    )
+    with pytest.raises(MeshFileError, match="its per-corner texcoord list splits the vertices a colour belongs to"):
+        ply_vertex_colors(coloured, len(load_mesh(coloured, "ply").vertices))
 
 
 def _glb(doc: dict, blob: bytes) -> bytes:

@@ -25,7 +25,7 @@ import warnings
 
 import numpy as np
 
-from .meshfile import MeshFileError, _ply_header, _ply_type
+from .meshfile import MeshFileError, _ply_header, _ply_type, _wedge_list
 
 COLOR_NAMES = (("red", "green", "blue"), ("r", "g", "b"), ("diffuse_red", "diffuse_green", "diffuse_blue"))
 
@@ -45,7 +45,9 @@ def ply_vertex_colors(data: bytes, n_vertices: int | None = None) -> np.ndarray:
     else:
         rgb = _ascii(data, elements, at)
     if n_vertices is not None and len(rgb) != n_vertices:
-        raise MeshFileError(f"the PLY file has {len(rgb)} vertex colours for {n_vertices} vertices")
+        wedges = any(name == "face" and _wedge_list(props) >= 0 for name, _, props in elements)
+        why = " (its per-corner texcoord list splits the vertices a colour belongs to: use one or the other)" if wedges else ""
+        raise MeshFileError(f"the PLY file has {len(rgb)} vertex colours for {n_vertices} vertices{why}")
     return rgb
 
 
