@@ -2853,7 +2853,9 @@ components:
             type: string
           type: array
           title: Warnings
-          description: an imported scene's (glTF, Mitsuba XML) features that were approximated or dropped
+          description: an imported scene's (glTF, Mitsuba XML) features that were approximated or dropped, and what a mesh
+            file's reader left out (an OBJ's polylines and points, concave polygons fan-triangulated), naming the shape and
+            line
         log:
           items:
             type: string
@@ -3235,7 +3237,9 @@ components:
             type: string
           type: array
           title: Warnings
-          description: an imported scene's (glTF, Mitsuba XML) features that were approximated or dropped
+          description: an imported scene's (glTF, Mitsuba XML) features that were approximated or dropped, and what a mesh
+            file's reader left out (an OBJ's polylines and points, concave polygons fan-triangulated), naming the shape and
+            line
       type: object
       required:
       - id
@@ -9562,10 +9566,12 @@ components:
       additionalProperties: false
       properties:
         format:
-          description: 'gltf: a .gltf or .glb; mitsuba: a Mitsuba 3 .xml'
+          description: 'gltf: a .gltf or .glb; mitsuba: a Mitsuba 3 .xml; obj: a Wavefront .obj (its .mtl files and textures
+            in files)'
           enum:
           - gltf
           - mitsuba
+          - obj
           title: Format
           type: string
         asset:

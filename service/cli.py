@@ -235,7 +235,7 @@ def import_file(
     defines: list[str] | None = _DEFINES,
     fps: float = _FPS,
 ):
-    """Convert a glTF 2.0 or Mitsuba 3 scene into a clfarm scene JSON and the files it needs; prints the warnings."""
+    """Convert a glTF 2.0, Mitsuba 3 or Wavefront OBJ (+MTL) scene into a clfarm scene JSON and the files it needs; prints the warnings."""
     from .importers.cli_commands import import_to, options_of
 
     written = import_to(file, output, options_of(spp, resolution, camera, integrator, defines, fps), _settings(ctx).limits)
@@ -383,10 +383,10 @@ def submit(
     defines: list[str] | None = _DEFINES,
     fps: float = _FPS,
 ):
-    """Upload the files the scene names (meshes, textures, volume grid) and submit it (a .gltf/.glb/.xml is
+    """Upload the files the scene names (meshes, textures, volume grid) and submit it (a .gltf/.glb/.xml/.obj is
     imported first); prints the job id."""
     from .importers import format_of
-    from .importers.cli_commands import options_of, submit_importable
+    from .importers.cli_commands import options_of, show_warnings, submit_importable
 
     settings = _settings(ctx)
     with _client(settings) as client:
@@ -397,6 +397,7 @@ def submit(
             res = submit_importable(client, scene, options, settings.limits, priority, client_token, require_tags)
         else:
             res = _submit(settings, client, scene, priority, spp, client_token, allow_outside, no_cache, require_tags, frames)
+            show_warnings(res.get("warnings") or [])  # (what the farm's mesh readers left out, naming the shape and line)
         out.print(res["id"])
         if wait:
             raise typer.Exit(_report_end(_watch(client, res["id"])))
@@ -1036,7 +1037,7 @@ def render(
     defines: list[str] | None = _DEFINES,
     fps: float = _FPS,
 ):
-    """Render a scene to an EXR (a .gltf/.glb/.xml is imported first): through the configured farm, or a temporary local one."""
+    """Render a scene to an EXR (a .gltf/.glb/.xml/.obj is imported first): through the configured farm, or a temporary local one."""
     settings = _settings(ctx)
     if scene.suffix.lower() == ".json" and not (resolution or camera or integrator or defines):
         # a clfarm scene without import options: the importers (glTF, Mitsuba; ~a third of

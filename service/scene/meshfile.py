@@ -13,8 +13,11 @@ relative to the elements defined so far, polygons fan-triangulated). A binary PL
 with polygons of several sizes or other list properties is walked record by
 record (each list at its own length; its corners gathered at once), and so is
 an ASCII PLY, as the stream of numbers it is, once its face lines have been
-checked to hold the corners they claim. The rest (OBJ mixing corner layouts,
-indented lines or line continuations) goes through trimesh.
+checked to hold the corners they claim. An OBJ's byte order mark is dropped, and
+``#`` comments after data, indented lines and ``\\`` continuations are made plain
+(`_obj_plain`, line numbers kept) before the scanners read it; faces mixing corner
+layouts (v, v/t, v//n, v/t/n) are read by the numpy reader's slower pass (`_mixed_corners`). An OBJ error names the line (``line 12
+('f 1 2 9'): a corner's vertex index is out of range``).
 
 Polygons are triangulated by the loader; vertex normals are kept when the
 file has them (smooth shading) and dropped otherwise (flat shading from the
@@ -51,6 +54,8 @@ class MeshData:
     faces: np.ndarray  # (m, 3) int64
     normals: np.ndarray | None  # (n, 3) float64 or None
     uvs: np.ndarray | None = None  # (n, 2) float64 or None
+    warnings: tuple[str, ...] = ()  # what the file holds that the mesh leaves out (OBJ lines, concave polygons)
+    colors: np.ndarray | None = None  # (n, 3) linear RGB: an OBJ's ``v x y z r g b`` (`load_obj_parts` only)
 
 
 def _triangulate(faces) -> np.ndarray:
@@ -170,7 +175,7 @@ def _checked(mesh: MeshData, max_coordinate: float | None) -> MeshData:
     uv = mesh.uvs
     if uv is not None and (uv.shape != (len(v), 2) or not np.all(np.isfinite(uv))):
         uv = None
-    return MeshData(vertices=v, faces=np.asarray(f, np.int64), normals=n, uvs=uv)
+    return MeshData(vertices=v, faces=np.asarray(f, np.int64), normals=n, uvs=uv, warnings=mesh.warnings, colors=mesh.colors)
 
 
 # ---- fast paths: numpy over the whole file, no Python loop per vertex or face ----------
@@ -252,7 +257,8 @@ def _obj_lines(data: bytes):
         "vn": (c0 == ord("v")) & (c1 == ord("n")) & sp2,
         "f": (c0 == ord("f")) & sp1,
     }
-    if (_WS[c0] & (ends > starts)).any() or (buf == ord("\\")).any():
+    blank_crlf = (c0 == 13) & (ends == starts + 1)  # a CRLF file's empty line (3ds Max writes them): not indented
+    if (_WS[c0] & (ends > starts) & ~blank_crlf).any() or (buf == ord("\\")).any():
         raise _Unsupported  # indented lines or line continuations: the general reader
     return buf, starts, ends, kinds
 
@@ -285,19 +291,275 @@ def _obj_vectors(buf, starts, ends, mask, skip: int, width: int, what: str) -> n
     if n == 0:
         return np.zeros((0, width))
     _, counts = _per_line_tokens(body, n)
+    rows = np.flatnonzero(mask)
     if (counts < width).any():
-        raise MeshFileError(f"cannot parse OBJ mesh: a '{what}' line has fewer than {width} numbers")
-    flat = _numbers(body)
+        row = int(rows[np.flatnonzero(counts < width)[0]])
+        raise MeshFileError(f"{_row_text(buf, starts, ends, row)}: cannot parse OBJ mesh: a '{what}' line has fewer than {width} numbers")
+    try:
+        flat = _numbers(body)
+    except MeshFileError:
+        flat = np.zeros(0)
     if len(flat) != counts.sum():
-        raise MeshFileError(f"cannot parse OBJ mesh: a '{what}' line does not parse")
+        line = _row_text(buf, starts, ends, _first_unparsed(buf, starts, ends, rows, skip))
+        raise MeshFileError(f"{line}: cannot parse OBJ mesh: a '{what}' line does not parse")
     first = np.cumsum(counts) - counts
     return flat[first[:, None] + np.arange(width)[None, :]]
 
 
 def _obj_fast(data: bytes, max_triangles: int | None = None) -> MeshData:
+    data, v, vt, vn, idx, corners = _obj_scanned(data, max_triangles)
+    mesh = _obj_mesh_named(data, v, vt, vn, idx, corners)
+    notes = _obj_ignored(data) + _concave_note(data, v, idx, corners)
+    return MeshData(mesh.vertices, mesh.faces, mesh.normals, mesh.uvs, notes)
+
+
+def _obj_scanned(data: bytes, max_triangles: int | None):
+    """(the plain file, v, vt, vn, corner rows, corners per face): `_obj_scan_numpy`'s arrays, read by the
+    C scanner where it takes the file, the coordinates checked finite (the line named)."""
+    if data.startswith(_BOM):  # (Windows tools write one; it hid the first line's ``v``)
+        data = data[3:]
     scanned = _obj_scan_c(data, max_triangles=max_triangles)
+    if scanned is None:  # not the plain layout (or no scanner): made plain where it can be, then read
+        plain = _obj_plain(data)
+        if plain is not data:
+            data, scanned = plain, _obj_scan_c(plain, max_triangles=max_triangles)
     v, vt, vn, idx, corners = scanned if scanned is not None else _obj_scan_numpy(data)
-    return _obj_mesh(v, vt, vn, idx, corners)
+    if not np.all(np.isfinite(v)):
+        line = _obj_line(data, "v", int(np.flatnonzero(~np.isfinite(v).all(1))[0]))
+        raise MeshFileError(f"{line}: a vertex coordinate is non-finite (nan or inf)")
+    return data, v, vt, vn, idx, corners
+
+
+def _obj_mesh_named(data: bytes, v, vt, vn, idx, corners) -> MeshData:
+    """`_obj_mesh`, an out-of-range corner named by its line."""
+    try:
+        return _obj_mesh(v, vt, vn, idx, corners)
+    except _BadCorner as e:
+        raise MeshFileError(
+            f"{_obj_line(data, 'f', e.face)}: a corner's {e.what} index is out of range (the file has {e.have}; "
+            "OBJ indices count from 1, negative ones back from the last defined)"
+        ) from None
+
+
+@dataclass
+class ObjParts:
+    """An OBJ file's faces grouped by the material ``usemtl`` names before them (None: none named yet),
+    in the order the materials first appear; each part's vertices are the ones its faces use."""
+
+    parts: list[tuple[str | None, MeshData]]
+    mtllibs: list[str]  # the ``mtllib`` lines' text, in order (a name may hold spaces: Blender's)
+    warnings: tuple[str, ...]
+
+
+def load_obj_parts(source: str | Path | bytes, max_coordinate: float | None = None, max_triangles: int | None = None) -> ObjParts:
+    """The OBJ scene importer's reader (service/importers/obj.py): `load_mesh`'s triangles, split by
+    material. A file of mixed corner layouts (trimesh's) is one part under its first material (warning)."""
+    data = _read(source)
+    named = "" if isinstance(source, (bytes, bytearray)) else f"{source}: "
+    try:
+        try:
+            data, v, vt, vn, idx, corners = _obj_scanned(data, max_triangles)
+        except _Unsupported:
+            data = _obj_plain(data[3:] if data.startswith(_BOM) else data)
+            materials, mtllibs = _obj_statements(data)
+            whole = _checked(_load_general(data, "obj"), max_coordinate)
+            note = "faces of several corner layouts (v, v/t, v//n, v/t/n) mixed: one part, one material"
+            return ObjParts([(materials[0][1] if materials else None, whole)], mtllibs, (note,))
+        _obj_mesh_named(data, v, vt, vn, idx, corners)  # (every corner checked, the line named)
+        materials, mtllibs = _obj_statements(data)
+        _, _, _, kinds = _obj_lines(data)
+        names: list[str | None] = [None] + [name for _, name in materials]
+        # each face's usemtl: 0 before any, k after the k-th
+        which = np.searchsorted(np.asarray([row for row, _ in materials], np.int64), np.flatnonzero(kinds["f"]))
+        order: list[str | None] = []
+        ks, first = np.unique(which, return_index=True)
+        for k in ks[np.argsort(first)]:
+            if names[int(k)] not in order:
+                order.append(names[int(k)])
+        colors = _obj_colors(data, len(v))
+        vc = v if colors is None else np.concatenate([v, colors], 1)  # (the colours ride along as columns)
+        parts = []
+        for label in order:
+            faces = np.isin(which, [k for k, name in enumerate(names) if name == label])
+            mesh = _compact(_obj_mesh(vc, vt, vn, idx[np.repeat(faces, corners)], corners[faces]))
+            if colors is not None:
+                mesh.colors, mesh.vertices = mesh.vertices[:, 3:], np.ascontiguousarray(mesh.vertices[:, :3])
+            parts.append((label, _checked(mesh, max_coordinate)))
+    except MeshFileError as e:
+        raise MeshFileError(f"{named}{e}") from None
+    notes = _obj_ignored(data) + _concave_note(data, v, idx, corners)
+    return ObjParts(parts, mtllibs, notes)
+
+
+def _obj_statements(data: bytes) -> tuple[list[tuple[int, str]], list[str]]:
+    """((row, name) of each ``usemtl`` line, the text of each ``mtllib`` line) of a plain OBJ file."""
+    buf, starts, ends, _ = _obj_lines(data)
+    pad = np.frombuffer(data + b"\n" * 8, np.uint8)
+    found: dict[str, list] = {"usemtl": [], "mtllib": []}
+    for key in found:
+        hit = _WS[pad[starts + len(key)]]
+        for j, byte in enumerate(key.encode()):
+            hit &= pad[starts + j] == byte
+        for row in np.flatnonzero(hit):
+            text = bytes(buf[starts[row] + len(key) : ends[row]]).decode("utf-8", "replace").strip()
+            found[key].append((int(row), text))
+    return found["usemtl"], [text for _, text in found["mtllib"] if text]
+
+
+def _obj_colors(data: bytes, n_vertices: int) -> np.ndarray | None:
+    """(n, 3) linear RGB of ``v x y z r g b`` lines (MeshLab, ZBrush exports, photogrammetry tools), or None
+    where not every ``v`` line has them (6 or 7 numbers). The numbers are display colours in [0, 1], as the
+    tools that write them mean them (MeshLab writes its sRGB bytes / 255; Blender's importer reads them as
+    sRGB): clamped, then decoded by the sRGB transfer function, as PLY's integer colours are."""
+    buf, starts, ends, kinds = _obj_lines(data)
+    first = np.flatnonzero(kinds["v"])[:1]
+    if not len(first) or len(bytes(buf[starts[first[0]] : ends[first[0]]]).split()) < 7:
+        return None
+    body, n = _body(buf, starts, ends, kinds["v"], 1)
+    _, counts = _per_line_tokens(body, n)
+    if n != n_vertices or not np.isin(counts, (6, 7)).all():
+        return None
+    flat = _numbers(body)
+    at = np.cumsum(counts) - counts
+    rgb = np.clip(flat[at[:, None] + np.arange(3, 6)], 0.0, 1.0)
+    return np.where(rgb <= 0.04045, rgb / 12.92, ((rgb + 0.055) / 1.055) ** 2.4)
+
+
+def _compact(mesh: MeshData) -> MeshData:
+    """The mesh with only the vertices its faces use."""
+    used, faces = np.unique(mesh.faces, return_inverse=True)
+    pick = lambda a: None if a is None else a[used]  # noqa: E731
+    return MeshData(mesh.vertices[used], faces.reshape(-1, 3), pick(mesh.normals), pick(mesh.uvs))
+
+
+_BOM = b"\xef\xbb\xbf"
+
+
+def _obj_plain(data: bytes) -> bytes:
+    """The file in the plain layout the scanners read, each line where it was (errors name the file's
+    lines), or ``data`` itself where it is plain already: ``#`` comments after data dropped, indented
+    lines unindented and ``\\`` line continuations joined (a continued line onto its last physical
+    line, the lines it came from left empty). Mitsuba 3 reads trailing comments and indentation too;
+    it does not join continuations. (Only files the C scanner leaves come here: a Python pass.)"""
+    indented = data[:1] in (b" ", b"\t") or b"\n " in data or b"\n\t" in data
+    trailing_comment = any(data.find(ws + b"#") >= 0 for ws in (b" ", b"\t")) or (data.find(b"#", 1) >= 0 and _comment_after_data(data))
+    if not (indented or trailing_comment or b"\\" in data):
+        return data
+    out, pending, held = [], b"", 0
+    for line in data.split(b"\n"):
+        core = line.split(b"#", 1)[0].strip()
+        if core.endswith(b"\\"):
+            pending += core[:-1] + b" "
+            held += 1
+            continue
+        out += [b""] * held + [pending + core]
+        pending, held = b"", 0
+    if held:
+        out += [b""] * (held - 1) + [pending]
+    return b"\n".join(out)
+
+
+def _comment_after_data(data: bytes) -> bool:
+    """Whether a ``#`` stands after other bytes on its line (``v 1 2 3#c``), not only at line starts."""
+    at = data.find(b"#", 1)
+    while at >= 0:
+        if data[at - 1 : at] != b"\n":
+            return True
+        at = data.find(b"#", at + 1)
+    return False
+
+
+def _row_text(buf: np.ndarray, starts: np.ndarray, ends: np.ndarray, row: int) -> str:
+    """'line L (`text`)' of line ``row`` (0-based) of a file split by `_obj_lines`."""
+    text = bytes(buf[starts[row] : ends[row]]).decode("utf-8", "replace").strip()
+    return f"line {row + 1} ({text[:60]!r})"
+
+
+def _first_unparsed(buf: np.ndarray, starts: np.ndarray, ends: np.ndarray, rows: np.ndarray, skip: int, kind=float) -> int:
+    """The first of ``rows`` whose numbers (after ``skip`` bytes; ``int``: face corners' v/t/n fields) do
+    not all parse (an error's line; a Python pass, on the error path only)."""
+    for row in rows:
+        words = bytes(buf[starts[row] + skip : ends[row]]).split()
+        try:
+            [kind(f) for w in words for f in (w.split(b"/") if kind is int else [w]) if f or kind is float]
+        except ValueError:
+            return int(row)
+    return int(rows[0])
+
+
+def _obj_line(data: bytes, kind: str, n: int) -> str:
+    """'line L (`text`)' of the ``n``-th (0-based) line of ``kind`` ('v', 'f', …) of a plain OBJ file."""
+    buf, starts, ends, kinds = _obj_lines(data)
+    return _row_text(buf, starts, ends, int(np.flatnonzero(kinds[kind])[n]))
+
+
+# element lines OBJ defines that a triangle mesh has no use for, with what they hold
+_OBJ_IGNORED = {"l": "polylines", "p": "points", "curv": "curves", "curv2": "curves", "surf": "free-form surfaces"}
+
+
+def _obj_ignored(data: bytes) -> tuple[str, ...]:
+    """A warning per kind of OBJ element line that is not a face (``l``, ``p``, free-form), naming its
+    first line (the C scanner counts them in one pass; numpy over the line starts without it)."""
+    if _objscan is not None and hasattr(_objscan, "ignored"):
+        found = [(k, n, first) for k, n, first in _objscan.ignored(data) if n]
+    else:
+        _, starts, _, _ = _obj_lines(data)
+        pad = np.frombuffer(data + b"\n" * 8, np.uint8)
+        found = []
+        for key in _OBJ_IGNORED:
+            hit = _WS[pad[starts + len(key)]]
+            for j, byte in enumerate(key.encode()):
+                hit &= pad[starts + j] == byte
+            rows = np.flatnonzero(hit)
+            if len(rows):
+                found.append((key, len(rows), int(rows[0]) + 1))
+    return tuple(f"line {first}: {n} '{k}' line(s) ({_OBJ_IGNORED[k]}) ignored: only faces are rendered" for k, n, first in found)
+
+
+def _concave_note(data: bytes, v: np.ndarray, idx: np.ndarray, corners: np.ndarray) -> tuple[str, ...]:
+    """A warning naming the first polygon whose fan from its first corner folds over (a concave polygon
+    whose first corner does not see all the others). Polygons are fan-triangulated as Mitsuba 3's OBJ
+    reader does (so an imported Mitsuba scene has its triangles); such a fan covers part of the plane
+    twice. A fan triangle folds when its normal points against the polygon's (the sum of the fan's cross
+    products is twice the polygon's vector area, whatever the triangulation), so a bent quad of a curved
+    surface does not count. ``idx``: the corner rows (first column: the vertex, checked in range)."""
+    if not len(corners) or int(corners.max()) <= 3:
+        return ()
+    if _objscan is not None and hasattr(_objscan, "folded"):
+        n, first = _objscan.folded(np.ascontiguousarray(v, np.float64), np.ascontiguousarray(idx, np.int64), idx.shape[1], corners)
+    else:
+        n, first = _folded_numpy(v, idx[:, 0], corners)
+    if not n:
+        return ()
+    return (
+        f"{_obj_line(data, 'f', int(first))}: {n} concave polygon(s) fan-triangulated from their first corner, "
+        "as Mitsuba 3 triangulates them: the fan folds over part of the polygon (triangulate them in the exporter)",
+    )
+
+
+def _folded_numpy(v: np.ndarray, vi: np.ndarray, corners: np.ndarray) -> tuple[int, int]:
+    """`_objscan.folded` in numpy: (polygons whose fan folds, the first one or -1)."""
+    first_corner = np.cumsum(corners) - corners
+    n_tri = corners - 2
+    face = np.repeat(np.arange(len(corners)), n_tri)
+    i = np.arange(int(n_tri.sum())) - np.repeat(np.cumsum(n_tri) - n_tri, n_tri) + 1
+    a = first_corner[face]
+    p0, p1, p2 = v[vi[a]], v[vi[a + i]], v[vi[a + i + 1]]
+    c = np.cross(p1 - p0, p2 - p0)
+    area = np.zeros((len(corners), 3))
+    np.add.at(area, face, c)
+    d = np.einsum("ij,ij->i", c, area[face])
+    bad = (d < 0) & (d * d > 1e-18 * np.einsum("ij,ij->i", c, c) * np.einsum("ij,ij->i", area[face], area[face]))
+    faces = np.unique(face[bad & (corners[face] > 3)])
+    return len(faces), int(faces[0]) if len(faces) else -1
+
+
+class _BadCorner(Exception):
+    """A face corner that refers past the file's v, vt or vn lines (`_obj_fast` names its line)."""
+
+    def __init__(self, face: int, what: str, have: str):
+        super().__init__(what)
+        self.face, self.what, self.have = face, what, have
 
 
 # Files from this size on are scanned as two parts at once (cut at a line start), each on a
@@ -370,16 +632,24 @@ def _obj_scan_numpy(data: bytes):
     arr = np.frombuffer(body, np.uint8)
     ts, corners = _per_line_tokens(body, n_f)
     if (corners < 3).any():
-        raise MeshFileError("the mesh file has faces with fewer than 3 vertices")
+        raise MeshFileError(f"{_obj_line(data, 'f', int(np.flatnonzero(corners < 3)[0]))}: a face with fewer than 3 vertices")
     slash = np.flatnonzero(arr == ord("/"))
     per_token = np.bincount(np.searchsorted(ts, slash, side="right") - 1, minlength=len(ts))
     k = int(per_token[0]) + 1 if len(ts) else 1
-    if (per_token != k - 1).any() or k > 3:
-        raise _Unsupported  # corners of several layouts (v, v/t, v//n, v/t/n) in one file
-    flat = _integers(body.replace(b"//", b"/0/").replace(b"/", b" "))
-    if len(flat) != len(ts) * k:
-        raise MeshFileError("cannot parse OBJ mesh: a face index is not an integer")
-    idx = flat.reshape(-1, k)  # one row per corner: v [t [n]], 1-based, 0: absent
+    if (per_token > 2).any():
+        raise MeshFileError("cannot parse OBJ mesh: a face corner has more than three fields (v/t/n)")
+    try:
+        if (per_token != k - 1).any():
+            idx = _mixed_corners(body, len(ts))
+            k = 3
+        else:
+            flat = _integers(body.replace(b"//", b"/0/").replace(b"/", b" "))
+            if len(flat) != len(ts) * k:
+                raise MeshFileError("cannot parse OBJ mesh: a face index is not an integer")
+            idx = flat.reshape(-1, k)  # one row per corner: v [t [n]], 1-based, 0: absent
+    except MeshFileError:
+        row = _first_unparsed(buf, starts, ends, np.flatnonzero(fmask), 1, int)
+        raise MeshFileError(f"{_row_text(buf, starts, ends, row)}: cannot parse OBJ mesh: a face index is not an integer") from None
     # negative indices count back from the last element defined before the face's line
     line_f = np.repeat(np.arange(n_f), corners)
     before = [np.cumsum(kinds[name])[fmask][line_f] for name in ("v", "vt", "vn")[:k]]
@@ -389,12 +659,32 @@ def _obj_scan_numpy(data: bytes):
     return v, vt, vn, idx, corners
 
 
+def _mixed_corners(body: bytes, n_corners: int) -> np.ndarray:
+    """(corners, 3) v/t/n fields of faces whose corners mix layouts (Blender writes a UV-mapped object's
+    ``f 1/1/1`` and an unmapped one's ``f 5//1`` into one file), 0 where a field is absent. A Python pass
+    over the corners (rare files; trimesh read them before, and triangulated and dropped attributes its way)."""
+    rows = np.zeros((n_corners, 3), np.int64)
+    try:
+        for i, token in enumerate(body.split()):
+            for j, field in enumerate(token.split(b"/")):
+                if field:
+                    rows[i, j] = int(field)
+    except ValueError:
+        raise MeshFileError("cannot parse OBJ mesh: a face index is not an integer") from None
+    return rows
+
+
 def _obj_mesh(v, vt, vn, idx, corners) -> MeshData:
     """The mesh of scanned OBJ arrays: indices checked, polygons fan-triangulated."""
     n_f, k = len(corners), idx.shape[1]
     vi = idx[:, 0]
-    if vi.min() < 0 or vi.max() >= len(v):
-        raise MeshFileError("the mesh file has face indices out of range")
+    face_of = np.cumsum(corners)  # (a corner's face: searchsorted of its row, side right)
+    for j, (name, have) in enumerate((("vertex", len(v)), ("texture coordinate", len(vt)), ("normal", len(vn)))[:k]):
+        col = idx[:, j]
+        # -1: a field left empty or 0 (v//n's middle one: absent; a vertex's 0 is refused)
+        bad = np.flatnonzero((col >= have) | (col < (0 if j == 0 else -1)))
+        if len(bad):
+            raise _BadCorner(int(np.searchsorted(face_of, bad[0], side="right")), name, f"{have} {('v', 'vt', 'vn')[j]} lines")
     # fan-triangulate each polygon: (c0, ci, ci+1)
     first = np.cumsum(corners) - corners
     n_tri = corners - 2
@@ -593,7 +883,7 @@ def _ply_binary_walk(data: bytes, elements: list, at: int, order: str) -> MeshDa
     the faces), the corners then gathered at once. A count below 3 or past the file's end is an error."""
     import struct
 
-    vertex = face = None
+    vertex = face = wedge_uv = None
     for name, count, props in elements:
         if not any(p[0] == "list" for p in props):
             records, at = _ply_fixed_records(data, name, count, props, at, order)
@@ -615,7 +905,8 @@ def _ply_binary_walk(data: bytes, elements: list, at: int, order: str) -> MeshDa
         target = next((i for i, p in enumerate(props) if name == "face" and p[0] == "list" and p[3] in indices), -1)
         if name == "face" and target < 0:
             raise MeshFileError("cannot parse PLY mesh: element 'face' has no vertex_indices list")
-        starts, corners = [], []
+        wedge = _wedge_list(props) if name == "face" else -1
+        starts, corners, uv_starts, uv_counts = [], [], [], []
         end = len(data)
         for k in range(count):
             for j, (counter, size) in enumerate(layout):
@@ -631,6 +922,9 @@ def _ply_binary_walk(data: bytes, elements: list, at: int, order: str) -> MeshDa
                         raise MeshFileError(f"the mesh file has faces with fewer than 3 vertices (face {k} has {c})")
                     starts.append(at)
                     corners.append(c)
+                elif j == wedge:
+                    uv_starts.append(at)
+                    uv_counts.append(c)
                 elif c < 0:
                     raise MeshFileError(f"cannot parse PLY mesh: {name} record {k} has a list of {c} entries")
                 at += c * size
@@ -638,7 +932,10 @@ def _ply_binary_walk(data: bytes, elements: list, at: int, order: str) -> MeshDa
                 raise MeshFileError(f"cannot parse PLY mesh: the header declares {count} {name} records, the file ends at record {k}")
         if name == "face":
             face = _gathered_fans(data, np.asarray(starts, np.int64), np.asarray(corners, np.int64), _ply_type(props[target][2], order))
-    return _ply_mesh(vertex, face)
+            if wedge >= 0 and _wedges_fit(corners, uv_counts):
+                uv_type = _ply_type(props[wedge][2], order)
+                wedge_uv = _wedge_uvs(corners, _gathered(data, np.asarray(uv_starts, np.int64), np.asarray(uv_counts, np.int64), uv_type))
+    return _ply_mesh(vertex, face, wedge_uv)
 
 
 def _ply_ascii_walk(data: bytes, elements: list, at: int) -> MeshData:
@@ -648,7 +945,7 @@ def _ply_ascii_walk(data: bytes, elements: list, at: int) -> MeshData:
     before the faces) read a face claiming 255 corners as the triangle its line gave."""
     tokens = data[at:].split()
     pos, end = 0, len(tokens)
-    vertex = face = None
+    vertex = face = wedge_uv = None
     for name, count, props in elements:
         if not any(p[0] == "list" for p in props):
             names = [p[1] for p in props if len(p) == 2]
@@ -678,7 +975,8 @@ def _ply_ascii_walk(data: bytes, elements: list, at: int) -> MeshData:
         target = next((i for i, p in enumerate(props) if name == "face" and p[0] == "list" and p[3] in indices), -1)
         if name == "face" and target < 0:
             raise MeshFileError("cannot parse PLY mesh: element 'face' has no vertex_indices list")
-        starts, corners = [], []
+        wedge = _wedge_list(props) if name == "face" else -1
+        starts, corners, uv_starts, uv_counts = [], [], [], []
         ends = f"cannot parse PLY mesh: the header declares {count} {name} records, the file ends at record "
         try:
             for k in range(count):
@@ -697,6 +995,9 @@ def _ply_ascii_walk(data: bytes, elements: list, at: int) -> MeshData:
                     if j == target:
                         starts.append(pos)
                         corners.append(c)
+                    elif j == wedge:
+                        uv_starts.append(pos)
+                        uv_counts.append(c)
                     pos += c
                 if pos > end:
                     raise MeshFileError(ends + str(k))
@@ -714,7 +1015,9 @@ def _ply_ascii_walk(data: bytes, elements: list, at: int) -> MeshData:
             except ValueError:
                 raise MeshFileError("cannot parse PLY mesh: a face index is not a whole number") from None
             face = _fans(values, offsets, cs)
-    return _ply_mesh(vertex, face)  # (numbers after the last element are ignored, as by the binary readers)
+            if wedge >= 0 and _wedges_fit(corners, uv_counts):
+                wedge_uv = _wedge_uvs(corners, _ascii_floats(tokens, uv_starts, uv_counts))
+    return _ply_mesh(vertex, face, wedge_uv)  # (numbers after the last element are ignored, as by the binary readers)
 
 
 def _fans(indices: np.ndarray, offsets: np.ndarray, corners: np.ndarray) -> np.ndarray:
@@ -745,8 +1048,49 @@ def _corner_offsets(corners: np.ndarray) -> np.ndarray:
     return np.concatenate([[0], np.cumsum(corners)[:-1]]).astype(np.int64)
 
 
-def _ply_mesh(vertex, face) -> MeshData:
-    """The mesh of a binary PLY's vertex records and triangles."""
+_WEDGE_NAMES = ("texcoord", "texcoords", "texture_coordinates")
+
+
+def _wedge_list(props: list) -> int:
+    """The face property that holds per-corner texture coordinates (MeshLab's ``property list uchar float
+    texcoord``: u, v for each corner), or -1."""
+    return next((i for i, p in enumerate(props) if p[0] == "list" and len(p) == 4 and p[3] in _WEDGE_NAMES), -1)
+
+
+def _wedges_fit(corners: list, uv_counts: list) -> bool:
+    """Whether every face's per-corner uv list holds two numbers per corner (else the lists are dropped)."""
+    return len(corners) > 0 and len(uv_counts) == len(corners) and np.array_equal(np.asarray(uv_counts), 2 * np.asarray(corners))
+
+
+def _wedge_uvs(corners: list, values: np.ndarray) -> np.ndarray:
+    """(triangles, 3, 2) uvs of the fan triangles' corners from the faces' per-corner lists' ``values`` (in
+    face order, two per corner: `_wedges_fit`)."""
+    cs = np.asarray(corners, np.int64)
+    uv = np.asarray(values, np.float64).reshape(-1, 2)
+    ordinal = _fans(np.arange(int(cs.sum())), _corner_offsets(cs), cs)  # each triangle corner's place in the corner list
+    return uv[ordinal]
+
+
+def _gathered(data: bytes, starts: np.ndarray, counts: np.ndarray, itype: np.dtype) -> np.ndarray:
+    """The ``counts`` values of type ``itype`` at byte offsets ``starts`` of ``data``, concatenated."""
+    offsets = _corner_offsets(counts)
+    at = np.repeat(starts, counts) + (np.arange(int(counts.sum())) - np.repeat(offsets, counts)) * itype.itemsize
+    raw = np.frombuffer(data, np.uint8)
+    return raw[at[:, None] + np.arange(itype.itemsize)].copy().view(itype)[:, 0].astype(np.float64)
+
+
+def _ascii_floats(tokens: list, starts: list, counts: list) -> np.ndarray:
+    cs = np.asarray(counts, np.int64)
+    flat = np.repeat(np.asarray(starts, np.int64), cs) + np.arange(int(cs.sum())) - np.repeat(_corner_offsets(cs), cs)
+    try:
+        return np.array([tokens[i] for i in flat]).astype(np.float64)
+    except ValueError:
+        raise MeshFileError("cannot parse PLY mesh: a face texcoord is not a number") from None
+
+
+def _ply_mesh(vertex, face, wedge_uv: np.ndarray | None = None) -> MeshData:
+    """The mesh of a PLY's vertex records and triangles; ``wedge_uv`` (triangles, 3, 2): per-corner uvs
+    (MeshLab's face texcoord), used where the vertices have none: a vertex per distinct (vertex, uv)."""
     names: tuple[str, ...] = (vertex.dtype.names or ()) if vertex is not None else ()
     if vertex is None or face is None or not all(a in names for a in "xyz"):
         raise MeshFileError("cannot parse PLY mesh: no vertex x, y, z or no face element")
@@ -763,4 +1107,9 @@ def _ply_mesh(vertex, face) -> MeshData:
             break
     if len(face) and (face.min() < 0 or face.max() >= len(v)):
         raise MeshFileError("the mesh file has face indices out of range")
+    if uvs is None and wedge_uv is not None and len(wedge_uv) == len(face):
+        keys = np.concatenate([face.reshape(-1, 1).astype(np.float64), wedge_uv.reshape(-1, 2)], 1)
+        uniq, inverse = np.unique(keys, axis=0, return_inverse=True)
+        src = uniq[:, 0].astype(np.int64)
+        return MeshData(v[src], inverse.reshape(-1, 3), None if normals is None else normals[src], uniq[:, 1:])
     return MeshData(vertices=v, faces=face, normals=normals, uvs=uvs)
