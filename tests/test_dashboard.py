@@ -226,9 +226,10 @@ def test_workers_table(page, farm, shots):
     assert row.get_attribute("data-worker") == w["id"]
     text = " ".join(row.inner_text().split())
     assert w["host"] in text and " ".join(w["device"].split(" on ")[0].split()) in text, text
-    # It rendered the 9 tiles of the first test (and is idle or on its way back to idle).
+    # The row shows the worker's own count of rendered tiles (the 9 of the first test when the module runs in
+    # order; whatever the API says when this test runs alone), refreshed as the page polls.
     deadline = time.monotonic() + 10
-    while int(row.locator("td[data-label='Tiles rendered']").inner_text()) < 9:
+    while int(row.locator("td[data-label='Tiles rendered']").inner_text()) != farm.client.workers()[0]["tiles_done"]:
         assert time.monotonic() < deadline, row.inner_text()
         time.sleep(0.2)
     assert row.get_attribute("data-state") in ("idle", "rendering")
