@@ -71,6 +71,44 @@ inline bool par_packet_any(__global const float* restrict pk, float3 o, float3 d
 
 typedef struct { float t, u, v; int prim; int found; } ParLeafHit;
 
+// The one-parallelogram instance of the test (lanes = one primitive, one ray: scalars), for
+// a packet that holds a single parallelogram in all its lanes (the builder pads a packet with
+// copies of its last primitive): a room's walls, each a leaf of its own. The same arithmetic
+// per lane as mt_pk_par, so the same t, u, v and prim as the packet test's lane 0.
+#define MT_ONE_LOAD(pk, k, row) ((pk)[(row) * GEOM_PACKET_W])
+MOELLER_TRUMBORE_DEFINE(mt_one, float, float, float, int, MT_ONE_LOAD, as_int, as_float, __builtin_fabsf)
+
+// Whether the packet at pk holds one parallelogram (its lanes 0 and 1 are the same one).
+inline bool par_packet_single(__global const float* restrict pk) {
+    __global const int* ida = (__global const int*)(pk + PAR_IDA_ROW * GEOM_PACKET_W);
+    return ida[1] == ida[0];
+}
+
+// par_packet_closest for a packet of one parallelogram (par_packet_single), into *h.
+inline void par_single_closest(__global const float* restrict pk, float3 o, float3 d, float dsc, ParLeafHit* h) {
+    const float esc = __builtin_fabsf(pk[TRI_E1_X_ROW * GEOM_PACKET_W]) + __builtin_fabsf(pk[TRI_E1_Y_ROW * GEOM_PACKET_W]) +
+                      __builtin_fabsf(pk[TRI_E1_Z_ROW * GEOM_PACKET_W]) + __builtin_fabsf(pk[TRI_E2_X_ROW * GEOM_PACKET_W]) +
+                      __builtin_fabsf(pk[TRI_E2_Y_ROW * GEOM_PACKET_W]) + __builtin_fabsf(pk[TRI_E2_Z_ROW * GEOM_PACKET_W]);
+    const float tolk = TRI_TOL * esc + pk[PAR_DK_ROW * GEOM_PACKET_W];
+    const mt_oneHit r = mt_one_par(pk, 0, o.x, o.y, o.z, d.x, d.y, d.z, dsc, dsc * TRI_DET_EPS, esc, tolk);
+    if (!r.ok) return;
+    const float t = r.tt / r.det;
+    if (!(t < h->t)) return;
+    const float inv = 1.0f / r.det;
+    const float a = r.uu, b = r.vv;
+    h->found = 1;
+    h->t = t;
+    if (b > a) {  // triangle b = (p0, p2, p3)
+        h->u = a * inv;
+        h->v = (b - a) * inv;
+        h->prim = as_int(pk[PAR_IDB_ROW * GEOM_PACKET_W]);
+    } else {      // triangle a = (p0, p1, p2)
+        h->u = (a - b) * inv;
+        h->v = b * inv;
+        h->prim = as_int(pk[PAR_IDA_ROW * GEOM_PACKET_W]);
+    }
+}
+
 // The closest hit among the npk parallelogram packets at pk with t < tmax (found = 0:
 // none), for the per-ray traversal (geometry/bvh_traverse.cl). Not inlined and
 // returning a value: inlined, or with pointers to the traversal's hit state, it made
@@ -83,6 +121,10 @@ __attribute__((noinline)) ParLeafHit par_leaf_closest(__global const float* rest
     h.u = h.v = 0.0f;
     h.prim = 0;
     h.found = 0;
+    if (npk == 1 && par_packet_single(pk)) {  // a wall: scalar arithmetic, no lane picks
+        par_single_closest(pk, o, d, dsc, &h);
+        return h;
+    }
     for (int i = 0; i < npk; ++i, pk += PAR_ROWS * GEOM_PACKET_W)
         h.found |= par_packet_closest(pk, o, d, dsc, &h.t, &h.u, &h.v, &h.prim);
     return h;
