@@ -389,130 +389,70 @@ inline bool bvh_closest_at(__global const float* restrict nodes, __global const 
     return bvh_trace(nodes, prims, root, o, d, tmax, time, hit);
 }
 
-// The any-hit walk (shadow rays), one node or leaf per step as BvhWalk's, so that the path
-// tracer's per-lane shadow queries keep two in flight (integrators/packet_trace.cl: +10-27 %
-// on shadow rays, docs/benchmarks.md); bvh_occluded_walk runs one to its end. A node's
-// entered leaves before its inner nodes, each in slot order.
-typedef struct {
-    BvhRay R;
-    float tmax;
-    int ref;      // the node or leaf of the next step
-    int minlane;  // >= 0 when revisiting a node: only the slots after it
-    int sp;
-    int hit;      // the walk found a hit with t < tmax
-    int st_ref[BVH_STACK];
-    int st_key[BVH_STACK];
-#ifdef BVH_COUNT
-    BvhCount count;
-#endif
-} BvhOccWalk;
-
-inline __attribute__((always_inline)) bool bvh_occ_begin(BvhOccWalk* w, int root, float3 o, float3 d, float tmax,
-                                                         float time) {
-    w->hit = 0;
-    w->ref = root;
-    w->minlane = -1;
-    w->sp = 0;
-    w->tmax = tmax;
-#ifdef BVH_COUNT
-    w->count.nodes = w->count.entered = w->count.leaves = w->count.packets = 0;
-#endif
-    if (root == BVH_EMPTY_REF || !(tmax > 0.0f)) return false;
-    w->R = bvh_ray(o, d);
-    w->R.time = time;
-    return w->R.a > 0.0f;
-}
-
-// One step of the any-hit walk: false when it is over, w->hit whether the ray is occluded.
-// interleaved: another walk's step runs before this one's next (a constant at each call):
-// then a node's one entered child is prefetched too.
-inline __attribute__((always_inline)) bool bvh_occ_step(__global const float* restrict nodes,
-                                                        __global const float* restrict prims, BvhOccWalk* w,
-                                                        const bool interleaved) {
-#ifdef BVH_COUNT
-    BvhCount* cnt = &w->count;
-#else
-    BvhCount unused;
-    BvhCount* cnt = &unused;
-#endif
-    const int ref = w->ref;
-    if (ref >= 0) {
-        __global const float* restrict nb = nodes + (size_t)ref * BVH_NODE_FLOATS;
-        float8 tn;
-        int8 m = bvh_node_test(nb, &w->R, w->tmax, &tn);
-        if (w->minlane >= 0) {
-            m &= BVH_LANES > (int8)(w->minlane);
-            w->minlane = -1;
-        }
-        const int bits = bvh_bits(m);
-        BVH_COUNT_ADD(cnt, nodes, 1);
-        BVH_COUNT_ADD(cnt, entered, __builtin_popcount(bits));
-        if (bits) {
-            __global const int* restrict chs = (__global const int*)(nb + BVH_CHILD_OFFSET);
-            int first = bvh_lowest_lane(bits);
-            int sp = w->sp;
-            if (bits & (bits - 1)) {
-                bvh_prefetch(nodes, prims, chs, bits);
-                if (sp + __builtin_popcount(bits) - 1 <= BVH_PUSH_LIMIT) {
-                    // Leaves before inner nodes: a leaf may end the walk at once, a node only
-                    // leads to more boxes. The first entered leaf is taken now, the other
-                    // leaves pushed last (popped first), the nodes under them.
-                    const int lv = bits & bvh_sign_bits(*(__global const int8*)(nb + BVH_CHILD_OFFSET));
-                    first = bvh_lowest_lane(lv ? lv : bits);
-                    for (int nv = bits & ~lv & ~(1 << first); nv; nv &= nv - 1) w->st_ref[sp++] = chs[bvh_lowest_lane(nv)];
-                    for (int lr = lv & ~(1 << first); lr; lr &= lr - 1) w->st_ref[sp++] = chs[bvh_lowest_lane(lr)];
-                } else {
-                    w->st_ref[sp] = ref | BVH_REVISIT;
-                    w->st_key[sp] = first;
-                    ++sp;
-                }
-                w->sp = sp;
-                w->ref = chs[first];
-            } else {
-                const int rn = chs[first];
-                if (interleaved) {  // +4 % on shadow rays (two lines, node or leaf, no branch on which)
-                    __global const float* pn = rn >= 0 ? nodes + (size_t)rn * BVH_NODE_FLOATS : LEAF_PRIMS(prims, ~rn);
-                    BVH_PREFETCH_LINE(pn);
-                    BVH_PREFETCH_LINE(pn + 32);
-                }
-                w->ref = rn;
-            }
-            return true;
-        }
-    } else {
-        const int code = ~ref;
-        BVH_COUNT_ADD(cnt, leaves, 1);
-        if (bvh_leaf_any_hit(LEAF_PRIMS(prims, code), LEAF_PACKETS(code), LEAF_KIND(code), &w->R, w->tmax, cnt)) {
-            w->hit = 1;
-            return false;
-        }
-    }
-    if (w->sp == 0) return false;
-    int r = w->st_ref[--w->sp];
-    if (r >= 0 && (r & BVH_REVISIT)) {
-        r ^= BVH_REVISIT;
-        w->minlane = w->st_key[w->sp];
-    }
-    w->ref = r;
-    // the popped entry was prefetched when it was pushed
-    return true;
-}
-
-// Any hit with 0 < t < tmax (shadow rays) at a time over the shutter, one walk to its end.
+// Any hit with 0 < t < tmax (shadow rays) at a time over the shutter: a node's entered
+// leaves before its inner nodes.
 // cnt: where -DBVH_COUNT builds add up the walk's work (unused otherwise).
 inline __attribute__((always_inline)) bool bvh_occluded_walk(__global const float* restrict nodes,
                                                              __global const float* restrict prims, int root, float3 o,
                                                              float3 d, float tmax, float time, BvhCount* cnt) {
-    BvhOccWalk w;
-    bool go = bvh_occ_begin(&w, root, o, d, tmax, time);
-    while (go) go = bvh_occ_step(nodes, prims, &w, false);
-#ifdef BVH_COUNT
-    cnt->nodes += w.count.nodes;
-    cnt->entered += w.count.entered;
-    cnt->leaves += w.count.leaves;
-    cnt->packets += w.count.packets;
-#endif
-    return w.hit;
+    if (root == BVH_EMPTY_REF || !(tmax > 0.0f)) return false;
+    BvhRay R = bvh_ray(o, d);
+    R.time = time;
+    if (!(R.a > 0.0f)) return false;
+    int st_ref[BVH_STACK];
+    int st_key[BVH_STACK];
+    int sp = 0;
+    int ref = root;
+    int minlane = -1;  // >= 0 when revisiting a node: only the slots after it
+    for (;;) {
+        if (ref >= 0) {
+            __global const float* restrict nb = nodes + (size_t)ref * BVH_NODE_FLOATS;
+            float8 tn;
+            int8 m = bvh_node_test(nb, &R, tmax, &tn);
+            if (minlane >= 0) {
+                m &= BVH_LANES > (int8)(minlane);
+                minlane = -1;
+            }
+            int bits = bvh_bits(m);
+            BVH_COUNT_ADD(cnt, nodes, 1);
+            BVH_COUNT_ADD(cnt, entered, __builtin_popcount(bits));
+            if (bits) {
+                __global const int* restrict chs = (__global const int*)(nb + BVH_CHILD_OFFSET);
+                int first = bvh_lowest_lane(bits);
+                if (bits & (bits - 1)) {
+                    bvh_prefetch(nodes, prims, chs, bits);
+                    if (sp + __builtin_popcount(bits) - 1 <= BVH_PUSH_LIMIT) {
+                        // Leaves before inner nodes: a leaf may end the walk at once, a node only
+                        // leads to more boxes. The first entered leaf is taken now, the other
+                        // leaves pushed last (popped first), the nodes under them.
+                        const int lv = bits & bvh_sign_bits(*(__global const int8*)(nb + BVH_CHILD_OFFSET));
+                        first = bvh_lowest_lane(lv ? lv : bits);
+                        for (int nv = bits & ~lv & ~(1 << first); nv; nv &= nv - 1) st_ref[sp++] = chs[bvh_lowest_lane(nv)];
+                        for (int lr = lv & ~(1 << first); lr; lr &= lr - 1) st_ref[sp++] = chs[bvh_lowest_lane(lr)];
+                    } else {
+                        st_ref[sp] = ref | BVH_REVISIT;
+                        st_key[sp] = first;
+                        ++sp;
+                    }
+                }
+                ref = chs[first];
+                continue;
+            }
+        } else {
+            const int code = ~ref;
+            const int npk = LEAF_PACKETS(code);
+            const int kind = LEAF_KIND(code);
+            __global const float* restrict pk = LEAF_PRIMS(prims, code);
+            BVH_COUNT_ADD(cnt, leaves, 1);
+            if (bvh_leaf_any_hit(pk, npk, kind, &R, tmax, cnt)) return true;
+        }
+        if (sp == 0) return false;
+        ref = st_ref[--sp];
+        if (ref >= 0 && (ref & BVH_REVISIT)) {
+            ref ^= BVH_REVISIT;
+            minlane = st_key[sp];
+        }
+    }
 }
 
 inline bool bvh_occluded_at(__global const float* restrict nodes, __global const float* restrict prims, int root,

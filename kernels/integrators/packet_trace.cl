@@ -367,28 +367,10 @@ inline li PT_OCCLUDED(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf 
     ox.v = o.x; oy.v = o.y; oz.v = o.z; dx.v = d.x; dy.v = d.y; dz.v = d.z; tm.v = tmax; TS.v = time;
     A.v = active;
     O.v = occ;
-    // Two any-hit walks in flight, as the closest-hit walks above.
-    int todo = lane_bits(active);
-    BvhOccWalk w0, w1;
-    int l0 = 0, l1 = 0;
-    bool go0 = false, go1 = false;
-    for (;;) {
-        while (!go0 && todo) {
-            l0 = __builtin_ctz(todo);
-            todo &= todo - 1;
-            go0 = bvh_occ_begin(&w0, g->root, (float3)(ox.a[l0], oy.a[l0], oz.a[l0]), (float3)(dx.a[l0], dy.a[l0], dz.a[l0]),
-                                tm.a[l0], TS.a[l0]);
-        }
-        while (!go1 && todo) {
-            l1 = __builtin_ctz(todo);
-            todo &= todo - 1;
-            go1 = bvh_occ_begin(&w1, g->root, (float3)(ox.a[l1], oy.a[l1], oz.a[l1]), (float3)(dx.a[l1], dy.a[l1], dz.a[l1]),
-                                tm.a[l1], TS.a[l1]);
-        }
-        if (!go0 && !go1) break;
-        if (go0 && !(go0 = bvh_occ_step(g->nodes, g->prims, &w0, true)) && w0.hit) O.a[l0] = -1;
-        if (go1 && !(go1 = bvh_occ_step(g->nodes, g->prims, &w1, true)) && w1.hit) O.a[l1] = -1;
-    }
+    for (int l = 0; l < LANES; ++l)
+        if (A.a[l] && bvh_occluded_at(g->nodes, g->prims, g->root, (float3)(ox.a[l], oy.a[l], oz.a[l]),
+                                      (float3)(dx.a[l], dy.a[l], dz.a[l]), tm.a[l], TS.a[l]))
+            O.a[l] = -1;
     return O.v;
 }
 
