@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from geometry_kernels import random_unit, ref_triangles, run_pairs
+from geometry_kernels import random_unit, ray_records, ref_triangles, run_pairs
 
 import kernels
 from service.scene import validate_scene
@@ -40,6 +40,7 @@ from worker.bvh.build import (
     build_bvh,
     closure_slack,
     decode_leaf,
+    parallelogram_packets,
 )
 from worker.geometry import PAR_CLOSURE_TOL, GeometryBuffers, RayQueries, find_parallelograms, parallelogram_mask
 from worker.scene_compile import _BOX_QUADS, _QUAD_TRIS, compile_scene
@@ -145,6 +146,62 @@ def test_random_rays_match_float64_and_the_triangle_pair(dev):
     np.testing.assert_allclose(res["t"][sel], take(tt)[sel], rtol=2e-5)
     np.testing.assert_allclose(res["u"][sel], take(tu)[sel], atol=2e-5)
     np.testing.assert_allclose(res["v"][sel], take(tv)[sel], atol=2e-5)
+
+
+LEAF_PAIRS_KERNEL = r"""
+#include "geometry/scene_intersect.cl"
+// every (ray, parallelogram) pair through par_leaf_closest, the per-ray walk's leaf test (a
+// packet of one parallelogram, padded with copies: its scalar path), and through
+// par_packet_closest, the packet test: t (-1 miss), u, v, prim of each
+__kernel void leaf_pairs(__global const float* restrict packets, int n_prim, __global const float4* restrict org,
+                         __global const float4* restrict dir, int n_rays, __global float4* restrict leaf_out,
+                         __global float4* restrict packet_out) {
+    const int gid = get_global_id(0);
+    if (gid >= n_prim * n_rays) return;
+    const int r = gid / n_prim, j = gid - r * n_prim;
+    const float3 o = org[r].xyz, d = dir[r].xyz;
+    const float dsc = fabs(d.x) + fabs(d.y) + fabs(d.z);
+    __global const float* pk = packets + (size_t)j * PAR_ROWS * GEOM_PACKET_W;
+    const ParLeafHit h = par_leaf_closest(pk, 1, o, d, dsc, org[r].w);
+    leaf_out[gid] = h.found ? (float4)(h.t, h.u, h.v, as_float(h.prim)) : (float4)(-1.0f, 0.0f, 0.0f, as_float(-1));
+    float t = org[r].w, u = 0.0f, v = 0.0f;
+    int prim = -1;
+    const bool hit = par_packet_closest(pk, o, d, dsc, &t, &u, &v, &prim);
+    packet_out[gid] = hit ? (float4)(t, u, v, as_float(prim)) : (float4)(-1.0f, 0.0f, 0.0f, as_float(-1));
+}
+"""
+
+
+def test_one_parallelogram_leaf_is_the_packet_test_bit_for_bit(dev):
+    """A room's wall is a leaf of one packet holding one parallelogram in every lane; the walk
+    tests it with scalar arithmetic (par_single_closest) instead of the 8-lane packet test. The
+    same hits, t, u, v and triangle, bit for bit, tmax bounding both."""
+    import pyopencl as cl
+
+    rng = np.random.default_rng(23)
+    corners = random_parallelograms(rng, 64)
+    n = 800
+    o = rng.uniform(-4, 4, (n, 3)).astype(np.float32)
+    tgt = corners[rng.integers(0, len(corners), n)].mean(axis=1) + rng.normal(scale=0.3, size=(n, 3))
+    d = (np.where(rng.random((n, 1)) < 0.7, tgt - o, rng.normal(size=(n, 3))) * rng.uniform(0.2, 5.0, (n, 1))).astype(np.float32)
+    tmax = np.where(rng.random(n) < 0.5, 3.0e38, rng.uniform(0.5, 8.0, n)).astype(np.float32)
+    org, dirs = ray_records(o, d, tmax)
+    prog = dev.program(kernels.source_from_text(LEAF_PAIRS_KERNEL))
+    mf = cl.mem_flags
+    bufs = [cl.Buffer(dev.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a) for a in (parallelogram_packets(corners), org, dirs)]
+    m = n * len(corners)
+    outs = [np.empty((m, 4), np.float32) for _ in range(2)]
+    obufs = [cl.Buffer(dev.ctx, mf.WRITE_ONLY, x.nbytes) for x in outs]
+    k = cl.Kernel(prog, "leaf_pairs")
+    k(dev.queue, (dev.global_size(m),), (dev.local_size,), bufs[0], np.int32(len(corners)), bufs[1], bufs[2], np.int32(n), *obufs)
+    for x, b in zip(outs, obufs, strict=True):
+        cl.enqueue_copy(dev.queue, x, b)
+    leaf, packet = outs
+    hit = packet[:, 0] > 0
+    assert hit.sum() > 500 and (~hit).sum() > 1000
+    assert (hit & (tmax.repeat(len(corners)) < 3.0e38)).sum() > 150  # hits under a finite tmax as well
+    np.testing.assert_array_equal(leaf.view(np.int32), packet.view(np.int32))
+    assert np.all(leaf[hit, 0] < tmax.repeat(len(corners))[hit])
 
 
 def test_tmax_bounds_the_hit(dev):
