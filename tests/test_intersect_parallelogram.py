@@ -150,9 +150,9 @@ def test_random_rays_match_float64_and_the_triangle_pair(dev):
 
 LEAF_PAIRS_KERNEL = r"""
 #include "geometry/scene_intersect.cl"
-// every (ray, parallelogram) pair through par_leaf_closest, the per-ray walk's leaf test (a
-// packet of one parallelogram, padded with copies: its scalar path), and through
-// par_packet_closest, the packet test: t (-1 miss), u, v, prim of each
+// every (ray, parallelogram) pair through par_single_closest, the per-ray walk's test of a
+// packet of one parallelogram (padded with copies), and through par_packet_closest, the
+// packet test: t (-1 miss), u, v, prim of each
 __kernel void leaf_pairs(__global const float* restrict packets, int n_prim, __global const float4* restrict org,
                          __global const float4* restrict dir, int n_rays, __global float4* restrict leaf_out,
                          __global float4* restrict packet_out) {
@@ -162,7 +162,10 @@ __kernel void leaf_pairs(__global const float* restrict packets, int n_prim, __g
     const float3 o = org[r].xyz, d = dir[r].xyz;
     const float dsc = fabs(d.x) + fabs(d.y) + fabs(d.z);
     __global const float* pk = packets + (size_t)j * PAR_ROWS * GEOM_PACKET_W;
-    const ParLeafHit h = par_leaf_closest(pk, 1, o, d, dsc, org[r].w);
+    ParLeafHit h;
+    h.t = org[r].w;
+    h.found = 0;
+    par_single_closest(pk, o, d, dsc, &h);
     leaf_out[gid] = h.found ? (float4)(h.t, h.u, h.v, as_float(h.prim)) : (float4)(-1.0f, 0.0f, 0.0f, as_float(-1));
     float t = org[r].w, u = 0.0f, v = 0.0f;
     int prim = -1;

@@ -69,21 +69,29 @@ inline float bvh_safe_inv(float x) {
     return 1.0f / (__builtin_fabsf(x) > 1.0e-20f ? x : (x < 0.0f ? -1.0e-20f : 1.0e-20f));
 }
 
-inline BvhRay bvh_ray(float3 o, float3 d) {
+// The ray of o + t d given its divisions: ix, iy, iz = bvh_safe_inv(d.x, y, z), a = d.d,
+// inva = 1 / a (0 where a = 0). A caller with a vector of rays (integrators/packet_trace.cl)
+// divides for all of its lanes at once, the same floats as bvh_ray's.
+inline BvhRay bvh_ray_of(float3 o, float3 d, float ix, float iy, float iz, float a, float inva) {
     BvhRay r;
     r.o = o;
     r.d = d;
-    r.ix = bvh_safe_inv(d.x);
-    r.iy = bvh_safe_inv(d.y);
-    r.iz = bvh_safe_inv(d.z);
+    r.ix = ix;
+    r.iy = iy;
+    r.iz = iz;
     r.nx = r.ix >= 0.0f ? BVH_NODE_LO_X : BVH_NODE_HI_X;  // the near plane row; the far one is row ^ 8
     r.ny = r.iy >= 0.0f ? BVH_NODE_LO_Y : BVH_NODE_HI_Y;
     r.nz = r.iz >= 0.0f ? BVH_NODE_LO_Z : BVH_NODE_HI_Z;
     r.dsc = __builtin_fabsf(d.x) + __builtin_fabsf(d.y) + __builtin_fabsf(d.z);
-    r.a = d.x * d.x + d.y * d.y + d.z * d.z;
-    r.inva = r.a > 0.0f ? 1.0f / r.a : 0.0f;
+    r.a = a;
+    r.inva = inva;
     r.time = 0.0f;
     return r;
+}
+
+inline BvhRay bvh_ray(float3 o, float3 d) {
+    const float a = d.x * d.x + d.y * d.y + d.z * d.z;
+    return bvh_ray_of(o, d, bvh_safe_inv(d.x), bvh_safe_inv(d.y), bvh_safe_inv(d.z), a, a > 0.0f ? 1.0f / a : 0.0f);
 }
 
 // Slab test of the 8 children: entry distances in *tn, result: lanes entered before tcur.
@@ -229,9 +237,8 @@ typedef struct {
 #endif
 } BvhWalk;
 
-// Start a walk for o + t d, 0 < t < tmax; false if there is nothing to walk (no hit).
-inline __attribute__((always_inline)) bool bvh_walk_begin(BvhWalk* w, int root, float3 o, float3 d, float tmax,
-                                                          float time) {
+// Start a walk for the ray R (its time set), 0 < t < tmax; false if there is nothing to walk (no hit).
+inline __attribute__((always_inline)) bool bvh_walk_begin_ray(BvhWalk* w, int root, const BvhRay* R, float tmax) {
     w->tcur = tmax;
     w->hu = w->hv = 0.0f;
     w->prim = 0;
@@ -243,9 +250,16 @@ inline __attribute__((always_inline)) bool bvh_walk_begin(BvhWalk* w, int root, 
     w->count.nodes = w->count.entered = w->count.leaves = w->count.packets = 0;
 #endif
     if (root == BVH_EMPTY_REF || !(tmax > 0.0f)) return false;
-    w->R = bvh_ray(o, d);
-    w->R.time = time;
+    w->R = *R;
     return w->R.a > 0.0f;
+}
+
+// Start a walk for o + t d, 0 < t < tmax; false if there is nothing to walk (no hit).
+inline __attribute__((always_inline)) bool bvh_walk_begin(BvhWalk* w, int root, float3 o, float3 d, float tmax,
+                                                          float time) {
+    BvhRay R = bvh_ray(o, d);
+    R.time = time;
+    return bvh_walk_begin_ray(w, root, &R, tmax);
 }
 
 // One step of the ordered traversal: test the node w->ref (descending into its nearest
@@ -326,6 +340,20 @@ inline __attribute__((always_inline)) bool bvh_walk_step(__global const float* r
         if (kind == LEAF_TRI) {
             for (int i = 0; i < npk; ++i, pk += TRI_ROWS * GEOM_PACKET_W)
                 w->found |= tri_packet_closest(pk, w->R.o, w->R.d, w->R.dsc, &w->tcur, &w->hu, &w->hv, &w->prim);
+        } else if (kind == LEAF_PAR && npk == 1 && par_packet_single(pk)) {
+            // a wall (one parallelogram in all lanes): the scalar test, called from here (+4-6 %
+            // on camera rays over going through par_leaf_closest)
+            ParLeafHit h;
+            h.t = w->tcur;
+            h.found = 0;
+            par_single_closest(pk, w->R.o, w->R.d, w->R.dsc, &h);
+            if (h.found) {
+                w->found = 1;
+                w->tcur = h.t;
+                w->hu = h.u;
+                w->hv = h.v;
+                w->prim = h.prim;
+            }
         } else if (kind == LEAF_PAR) {
             const ParLeafHit h = par_leaf_closest(pk, npk, w->R.o, w->R.d, w->R.dsc, w->tcur);
             if (h.found) {
@@ -389,16 +417,14 @@ inline bool bvh_closest_at(__global const float* restrict nodes, __global const 
     return bvh_trace(nodes, prims, root, o, d, tmax, time, hit);
 }
 
-// Any hit with 0 < t < tmax (shadow rays) at a time over the shutter: a node's entered
+// Any hit with 0 < t < tmax of the ray R (its time set; shadow rays): a node's entered
 // leaves before its inner nodes.
 // cnt: where -DBVH_COUNT builds add up the walk's work (unused otherwise).
-inline __attribute__((always_inline)) bool bvh_occluded_walk(__global const float* restrict nodes,
-                                                             __global const float* restrict prims, int root, float3 o,
-                                                             float3 d, float tmax, float time, BvhCount* cnt) {
-    if (root == BVH_EMPTY_REF || !(tmax > 0.0f)) return false;
-    BvhRay R = bvh_ray(o, d);
-    R.time = time;
-    if (!(R.a > 0.0f)) return false;
+inline __attribute__((always_inline)) bool bvh_occluded_ray(__global const float* restrict nodes,
+                                                            __global const float* restrict prims, int root,
+                                                            const BvhRay* Rp, float tmax, BvhCount* cnt) {
+    if (root == BVH_EMPTY_REF || !(tmax > 0.0f) || !(Rp->a > 0.0f)) return false;
+    const BvhRay R = *Rp;
     int st_ref[BVH_STACK];
     int st_key[BVH_STACK];
     int sp = 0;
@@ -453,6 +479,16 @@ inline __attribute__((always_inline)) bool bvh_occluded_walk(__global const floa
             minlane = st_key[sp];
         }
     }
+}
+
+// bvh_occluded_ray for o + t d at a time over the shutter.
+inline __attribute__((always_inline)) bool bvh_occluded_walk(__global const float* restrict nodes,
+                                                             __global const float* restrict prims, int root, float3 o,
+                                                             float3 d, float tmax, float time, BvhCount* cnt) {
+    if (root == BVH_EMPTY_REF || !(tmax > 0.0f)) return false;
+    BvhRay R = bvh_ray(o, d);
+    R.time = time;
+    return bvh_occluded_ray(nodes, prims, root, &R, tmax, cnt);
 }
 
 inline bool bvh_occluded_at(__global const float* restrict nodes, __global const float* restrict prims, int root,

@@ -84,7 +84,9 @@ inline bool par_packet_single(__global const float* restrict pk) {
     return ida[1] == ida[0];
 }
 
-// par_packet_closest for a packet of one parallelogram (par_packet_single), into *h.
+// par_packet_closest for a packet of one parallelogram (par_packet_single), into *h (h->t:
+// the closest hit so far). The per-ray walk tests a room's walls so (geometry/bvh_traverse.cl):
+// +14-20 % on camera rays in the statue room, whose hits are 90 % walls (docs/benchmarks.md).
 inline void par_single_closest(__global const float* restrict pk, float3 o, float3 d, float dsc, ParLeafHit* h) {
     const float esc = __builtin_fabsf(pk[TRI_E1_X_ROW * GEOM_PACKET_W]) + __builtin_fabsf(pk[TRI_E1_Y_ROW * GEOM_PACKET_W]) +
                       __builtin_fabsf(pk[TRI_E1_Z_ROW * GEOM_PACKET_W]) + __builtin_fabsf(pk[TRI_E2_X_ROW * GEOM_PACKET_W]) +
@@ -121,10 +123,6 @@ __attribute__((noinline)) ParLeafHit par_leaf_closest(__global const float* rest
     h.u = h.v = 0.0f;
     h.prim = 0;
     h.found = 0;
-    if (npk == 1 && par_packet_single(pk)) {  // a wall: scalar arithmetic, no lane picks
-        par_single_closest(pk, o, d, dsc, &h);
-        return h;
-    }
     for (int i = 0; i < npk; ++i, pk += PAR_ROWS * GEOM_PACKET_W)
         h.found |= par_packet_closest(pk, o, d, dsc, &h.t, &h.u, &h.v, &h.prim);
     return h;

@@ -311,9 +311,13 @@ inline li PT_CLOSEST(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf t
         hit = LI(0);
     }
     // per lane
-    lf_lanes ox, oy, oz, dx, dy, dz, tm, T, U, V, TS;
+    lf_lanes ox, oy, oz, dx, dy, dz, tm, T, U, V, TS, IX, IY, IZ, A, IA;
     li_lanes P, H;
     ox.v = o.x; oy.v = o.y; oz.v = o.z; dx.v = d.x; dy.v = d.y; dz.v = d.z; tm.v = tmax; TS.v = time;
+    // the walks' divisions for all lanes at once (bvh_ray_of: the same floats as one by one)
+    IX.v = pt_safe_inv(d.x); IY.v = pt_safe_inv(d.y); IZ.v = pt_safe_inv(d.z);
+    A.v = d.x * d.x + d.y * d.y + d.z * d.z;
+    IA.v = A.v > 0.0f ? 1.0f / A.v : LF(0.0f);
     T.v = *t; U.v = *u; V.v = *v; P.v = *prim; H.v = hit;
     // Two walks in flight (geometry/bvh_traverse.cl's BvhWalk), their steps interleaved: while
     // one waits for a node or leaf packet from memory the other computes. A walk that ends
@@ -326,14 +330,18 @@ inline li PT_CLOSEST(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf t
         while (!go0 && todo) {
             l0 = __builtin_ctz(todo);
             todo &= todo - 1;
-            go0 = bvh_walk_begin(&w0, g->root, (float3)(ox.a[l0], oy.a[l0], oz.a[l0]), (float3)(dx.a[l0], dy.a[l0], dz.a[l0]),
-                                 tm.a[l0], TS.a[l0]);
+            BvhRay R = bvh_ray_of((float3)(ox.a[l0], oy.a[l0], oz.a[l0]), (float3)(dx.a[l0], dy.a[l0], dz.a[l0]),
+                                  IX.a[l0], IY.a[l0], IZ.a[l0], A.a[l0], IA.a[l0]);
+            R.time = TS.a[l0];
+            go0 = bvh_walk_begin_ray(&w0, g->root, &R, tm.a[l0]);
         }
         while (!go1 && todo) {
             l1 = __builtin_ctz(todo);
             todo &= todo - 1;
-            go1 = bvh_walk_begin(&w1, g->root, (float3)(ox.a[l1], oy.a[l1], oz.a[l1]), (float3)(dx.a[l1], dy.a[l1], dz.a[l1]),
-                                 tm.a[l1], TS.a[l1]);
+            BvhRay R = bvh_ray_of((float3)(ox.a[l1], oy.a[l1], oz.a[l1]), (float3)(dx.a[l1], dy.a[l1], dz.a[l1]),
+                                  IX.a[l1], IY.a[l1], IZ.a[l1], A.a[l1], IA.a[l1]);
+            R.time = TS.a[l1];
+            go1 = bvh_walk_begin_ray(&w1, g->root, &R, tm.a[l1]);
         }
         if (!go0 && !go1) break;
         if (go0 && !(go0 = bvh_walk_step(g->nodes, g->prims, &w0)) && w0.found) {
@@ -363,14 +371,22 @@ inline li PT_OCCLUDED(const SceneGeometry* g, int packet_mode, lv3 o, lv3 d, lf 
         occ = LI(0);
     }
     lf_lanes ox, oy, oz, dx, dy, dz, tm, TS;
-    li_lanes A, O;
+    li_lanes O;
     ox.v = o.x; oy.v = o.y; oz.v = o.z; dx.v = d.x; dy.v = d.y; dz.v = d.z; tm.v = tmax; TS.v = time;
-    A.v = active;
     O.v = occ;
-    for (int l = 0; l < LANES; ++l)
-        if (A.a[l] && bvh_occluded_at(g->nodes, g->prims, g->root, (float3)(ox.a[l], oy.a[l], oz.a[l]),
-                                      (float3)(dx.a[l], dy.a[l], dz.a[l]), tm.a[l], TS.a[l]))
-            O.a[l] = -1;
+    // the walks' divisions for all lanes at once (bvh_ray_of)
+    lf_lanes IX, IY, IZ, DD, IA;
+    IX.v = pt_safe_inv(d.x); IY.v = pt_safe_inv(d.y); IZ.v = pt_safe_inv(d.z);
+    DD.v = d.x * d.x + d.y * d.y + d.z * d.z;
+    IA.v = DD.v > 0.0f ? 1.0f / DD.v : LF(0.0f);
+    BvhCount unused;
+    for (int bits = lane_bits(active); bits; bits &= bits - 1) {
+        const int l = __builtin_ctz(bits);
+        BvhRay R = bvh_ray_of((float3)(ox.a[l], oy.a[l], oz.a[l]), (float3)(dx.a[l], dy.a[l], dz.a[l]), IX.a[l], IY.a[l],
+                              IZ.a[l], DD.a[l], IA.a[l]);
+        R.time = TS.a[l];
+        if (bvh_occluded_ray(g->nodes, g->prims, g->root, &R, tm.a[l], &unused)) O.a[l] = -1;
+    }
     return O.v;
 }
 
