@@ -4512,6 +4512,20 @@ components:
           default: null
           description: 'orthographic: Mitsuba''s to_world scale s: the film is 2·s world units wide'
           title: Scale
+        shift:
+          default:
+          - 0.0
+          - 0.0
+          description: 'perspective and thin_lens: the film''s shift in its own plane (an architect''s shift lens), as fractions
+            (x, y) of the film''s width and height: +x moves the view right, +y up (an off-axis frustum; Mitsuba''s principal_point_offset_x
+            / _y is (x, -y)); each within [-4, 4]'
+          maxItems: 2
+          minItems: 2
+          prefixItems:
+          - type: number
+          - type: number
+          title: Shift
+          type: array
         near:
           default: 0.001
           description: 'near clip distance (world units): camera rays start on the plane this far along the viewing direction

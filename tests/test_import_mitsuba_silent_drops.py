@@ -2,7 +2,7 @@
 
 A property the importer never reads warns, naming the plugin and the field (Mitsuba refuses a property it does
 not know and uses one it knows: `principal_point_offset_x` shifted Mitsuba's image while clfarm's stayed centred,
-without a word). Mitsuba's path integrator renders black at max_depth 0 and refuses rr_depth 0 (probed with 3.9.1):
+without a word; it is read now, as `camera.shift`: tests/test_camera_shift.py). Mitsuba's path integrator renders black at max_depth 0 and refuses rr_depth 0 (probed with 3.9.1):
 both refused, naming the integrator. A mask on a disk is refused by the importer, naming the mask's line (it was a
 validation error of the converted scene, `shapes[2].material`, naming no XML). A mask on an emitting shape warns
 (Mitsuba emits over its holes too)."""
@@ -37,12 +37,12 @@ def _unread(result) -> list[str]:
 
 
 def test_an_unread_property_warns_naming_its_plugin_and_field(tmp_path):
-    body = SENSOR.format(extra='<float name="principal_point_offset_x" value="0.1"/>') + (
+    body = SENSOR.format(extra='<float name="shutter_open" value="0.1"/>') + (
         '<shape type="sphere"><float name="bogus" value="1"/><bsdf type="diffuse"><float name="shine" value="2"/></bsdf></shape>'
     )
     unread = _unread(_import(body, tmp_path))
     assert len(unread) == 3
-    assert any("'principal_point_offset_x'" in w and '<sensor type="perspective">' in w and "s.xml line 2" in w for w in unread)
+    assert any("'shutter_open'" in w and '<sensor type="perspective">' in w and "s.xml line 2" in w for w in unread)
     assert any("'bogus'" in w and '<shape type="sphere">' in w for w in unread)
     assert any("'shine'" in w and '<bsdf type="diffuse">' in w for w in unread)
 

@@ -1185,5 +1185,6 @@ def camera_vectors(scene: Scene, ends: Ends | Literal[False] = False) -> dict:
         "forward": f4(-back),
         "type": CAMERA_CODES[f"CAMERA_{cam.type.upper()}"],
         "lens": np.array(lens, np.float32),
+        "shift": np.array([2.0 * cam.shift[0], 2.0 * cam.shift[1], 0.0, 0.0], np.float32),  # screen units (camera/pinhole.cl)
         "motion": camera_motion(scene, ends),
     }

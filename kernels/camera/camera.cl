@@ -10,6 +10,8 @@
 //                        cam_lens = (aperture radius, focus distance, near clip, 0)
 //   CAMERA_ORTHOGRAPHIC  parallel rays (camera/orthographic.cl): right and up are
 //                        the film's half extents in world units
+// and cam_shift = (shift_x, shift_y, 0, 0), a perspective or thin lens's film shift in
+// screen units (camera/pinhole.cl; 0 for an orthographic camera).
 // Every type's primary ray starts on the near plane: the point of the ray from the
 // lens (or film, orthographic) at depth near_clip along forward (cam_lens.z), as
 // Mitsuba's sensors do (ray.o += d near_clip / d_z), so geometry nearer than that
@@ -31,13 +33,16 @@
 
 // The camera of a kernel's CAMERA_PARAMS: Camera cam = CAMERA_OF_PARAMS(); (a moving camera's
 // keys, cam_moving and cam_keys, are camera/camera_motion.cl's)
-#define CAMERA_OF_PARAMS() camera_of(cam_origin, cam_right, cam_up, cam_forward, film_w, film_h, cam_type, cam_lens)
-inline Camera camera_of(float4 origin, float4 right, float4 up, float4 forward, int w, int h, int type, float4 lens) {
+#define CAMERA_OF_PARAMS() camera_of(cam_origin, cam_right, cam_up, cam_forward, film_w, film_h, cam_type, cam_lens, cam_shift)
+inline Camera camera_of(float4 origin, float4 right, float4 up, float4 forward, int w, int h, int type, float4 lens,
+                        float4 shift) {
     Camera c = camera_make(origin, right, up, forward, w, h);
     c.type = type;
     c.aperture_radius = lens.x;
     c.focus_distance = lens.y;
     c.near_clip = lens.z;
+    c.shift_x = shift.x;
+    c.shift_y = shift.y;
     return c;
 }
 

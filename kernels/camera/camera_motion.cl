@@ -64,8 +64,9 @@ inline lv3 camera_primary_at(const Camera* c, const CameraMotion* m, lv2 film, l
     const lf view = camera_motion_lerp1(eye0.w, eye1.w, f);
     const lf sy = c->type == CAMERA_ORTHOGRAPHIC ? view : tan(view);
     const lf sx = sy * (c->inv_h / c->inv_w);
-    const lf fx = 2.0f * film.x * c->inv_w - 1.0f;
-    const lf fy = 1.0f - 2.0f * film.y * c->inv_h;
+    // a shift lens's film shift is held over the shutter (0 for an orthographic camera: camera/pinhole.cl)
+    const lf fx = 2.0f * film.x * c->inv_w - 1.0f + c->shift_x;
+    const lf fy = 1.0f - 2.0f * film.y * c->inv_h + c->shift_y;
     if (c->type == CAMERA_ORTHOGRAPHIC) {
         *o = camera_clip_near(v3_add(v3_add(eye, v3_scale(right, sx * fx)), v3_scale(up, sy * fy)), g, g, c->near_clip);
         return g;

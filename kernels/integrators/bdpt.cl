@@ -129,13 +129,14 @@ inline Camera bdpt_camera_at(const Camera* c, const CameraMotion* m, float u) {
     return out;
 }
 
-// The film position (pixels) that direction w (unit, from the camera) reaches; 0 if off the film.
+// The film position (pixels) that direction w (unit, from the camera) reaches; 0 if off the film
+// (camera_direction's inverse: the screen position less the film's shift).
 inline int camera_raster(const Camera* cam, float3 w, float2* film) {
     float3 f = cam->forward, r = cam->right, u = cam->up;
     float zf = dot(w, f) / dot(f, f);
     if (!(zf > 0.0f)) return 0;
-    float sx = dot(w, r) / dot(r, r) / zf;
-    float sy = dot(w, u) / dot(u, u) / zf;
+    float sx = dot(w, r) / dot(r, r) / zf - cam->shift_x;
+    float sy = dot(w, u) / dot(u, u) / zf - cam->shift_y;
     if (!(sx >= -1.0f && sx < 1.0f && sy > -1.0f && sy <= 1.0f)) return 0;
     film->x = 0.5f * (sx + 1.0f) / cam->inv_w;
     film->y = 0.5f * (1.0f - sy) / cam->inv_h;

@@ -10,6 +10,8 @@ integrator. This module places the rest:
   camera is the sensor's ``to_world`` applied to Mitsuba's camera frame
   (looking along +z, +y up); ``fov`` and ``fov_axis`` (x by default, also y,
   diagonal, smaller, larger) carry over as they are; ``near_clip``/``far_clip`` → near/far.
+  A perspective's ``principal_point_offset_x/_y`` (ox, oy) → ``shift`` (ox, −oy)
+  (`principal_point_shift`).
   The first sensor is used, or ``--camera NAME`` (its id). None: a framing camera.
 * ``hdrfilm`` width, height (768×576 by default), crop, rfilter,
   ``component_format`` float16 → half; sampler ``sample_count`` (default 4)
@@ -502,6 +504,8 @@ class _MitsubaImport:
                 fov, axis = focal_length_fov(sensor), "diagonal"
             vertical_fov(fov, axis, width, height, sensor)  # checks the fov and its axis, naming the sensor
             camera = {**base, "fov": fov, "fov_axis": axis}
+            if t == "perspective":  # Mitsuba's thinlens has no principal point offset (it refuses the property)
+                camera["shift"] = principal_point_shift(sensor)
             if t == "thinlens":
                 if "aperture_radius" not in sensor.props:
                     raise ImportRefused(f"{sensor.label()}: a thinlens needs aperture_radius (Mitsuba has no default)")
@@ -537,6 +541,17 @@ class _MitsubaImport:
         if obj.get("component_format", "float32", ("string",)) == "float16":
             film["half"] = True
         return film
+
+
+def principal_point_shift(sensor: Obj) -> list[float]:
+    """clfarm's ``camera.shift`` of Mitsuba's ``principal_point_offset_x`` / ``_y``: Mitsuba's (ox, oy) moves the
+    view right and down by those fractions of the whole film's width and height (x right, y down), so a point's pixel
+    moves by (-ox W, -oy H), a crop window's too (checked with Mitsuba 3.9 on a small emitter, 64x48 and a 32x32
+    crop of it); clfarm's shift is (ox, -oy) (+y up)."""
+    ox, oy = sensor.number("principal_point_offset_x", 0.0), sensor.number("principal_point_offset_y", 0.0)
+    if not all(math.isfinite(v) and abs(v) <= 4.0 for v in (ox, oy)):
+        raise ImportRefused(f"{sensor.label()}: principal_point_offset ({ox:g}, {oy:g}) must lie within [-4, 4] (of the film)")
+    return [ox, -oy]
 
 
 def focal_length_fov(sensor: Obj) -> float:

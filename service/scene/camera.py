@@ -105,6 +105,12 @@ class Camera(ContractModel):
     scale: float | None = Field(
         default=None, gt=0.0, description="orthographic: Mitsuba's to_world scale s: the film is 2·s world units wide"
     )
+    shift: tuple[float, float] = Field(
+        default=(0.0, 0.0),
+        description="perspective and thin_lens: the film's shift in its own plane (an architect's shift lens), as "
+        "fractions (x, y) of the film's width and height: +x moves the view right, +y up (an off-axis frustum; "
+        "Mitsuba's principal_point_offset_x / _y is (x, -y)); each within [-4, 4]",
+    )
     near: float = Field(
         default=1e-3,
         gt=0.0,
@@ -144,6 +150,10 @@ class Camera(ContractModel):
             raise ValueError("give exactly one of film_width, film_height or scale (an orthographic camera's film)")
         if not ortho and sizes:
             raise ValueError(f"{sizes[0]}: only an orthographic camera takes it")
+        if not all(math.isfinite(v) and abs(v) <= 4.0 for v in self.shift):
+            raise ValueError(f"shift: each component must be finite and within [-4, 4], got {list(self.shift)}")
+        if ortho and any(self.shift):
+            raise ValueError("shift: an orthographic camera takes none (perspective and thin_lens only)")
         lens = [n for n in ("aperture_radius", "focus_distance", "focus_on") if getattr(self, n) is not None]
         if self.type == "thin_lens":
             if self.aperture_radius is None:
@@ -220,7 +230,9 @@ class Camera(ContractModel):
             )
         t = n * self.tan_half_fov(aspect)
         r = aspect * t
-        l, b = -r, -t
+        # the shifted film's window on the near plane: [-r, r] x [-t, t] moved by (2 shift_x r, 2 shift_y t)
+        dx, dy = 2.0 * self.shift[0] * r, 2.0 * self.shift[1] * t
+        l, r, b, t = -r + dx, r + dx, -t + dy, t + dy
         return np.array(
             [
                 [2 * n / (r - l), 0.0, (r + l) / (r - l), 0.0],

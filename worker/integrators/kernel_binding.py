@@ -16,7 +16,7 @@ def camera_args(camera: dict, film, ctx) -> list:
     """CAMERA_PARAMS of worker.scene_compile.camera_vectors' ``camera`` and the film; the moving camera's keys
     (worker.motion_blur.camera_motion: a few float4 rows) in a buffer of context ``ctx`` (over the rows
     themselves: worker/zero_copy.py)."""
-    values = {f"cam_{k}": camera[k] for k in ("origin", "right", "up", "forward", "lens")}
+    values = {f"cam_{k}": camera[k] for k in ("origin", "right", "up", "forward", "lens", "shift")}
     values["cam_type"] = np.int32(camera["type"])
     motion = camera["motion"]
     values["cam_moving"] = motion["moving"]
