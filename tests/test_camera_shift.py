@@ -40,7 +40,8 @@ def pixel_of(point, shift, fov=40.0, width=W, height=H) -> np.ndarray:
 
 def emitter_scene(shift, integrator: dict | None = None, cam: dict | None = None) -> dict:
     camera = {"eye": [0, 0, 0], "target": [0, 0, -1], "up": [0, 1, 0], "fov": 40.0, "shift": list(shift)} | (cam or {})
-    d = scene([{"type": "sphere", "center": list(POINT), "radius": 0.2, "emission": 5.0}], cam=camera, width=W, height=H, spp=16, max_depth=1)
+    ball = {"type": "sphere", "center": list(POINT), "radius": 0.2, "emission": 5.0}
+    d = scene([ball], cam=camera, width=W, height=H, spp=16, max_depth=1)
     if integrator:
         d["integrator"] = integrator
     return d

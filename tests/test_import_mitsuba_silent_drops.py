@@ -2,10 +2,10 @@
 
 A property the importer never reads warns, naming the plugin and the field (Mitsuba refuses a property it does
 not know and uses one it knows: `principal_point_offset_x` shifted Mitsuba's image while clfarm's stayed centred,
-without a word; it is read now, as `camera.shift`: tests/test_camera_shift.py). Mitsuba's path integrator renders black at max_depth 0 and refuses rr_depth 0 (probed with 3.9.1):
-both refused, naming the integrator. A mask on a disk is refused by the importer, naming the mask's line (it was a
-validation error of the converted scene, `shapes[2].material`, naming no XML). A mask on an emitting shape warns
-(Mitsuba emits over its holes too)."""
+without a word; it is read now, as `camera.shift`: tests/test_camera_shift.py). Mitsuba's path integrator renders
+black at max_depth 0 and refuses rr_depth 0 (probed with 3.9.1): both refused, naming the integrator. A mask on a
+disk is refused by the importer, naming the mask's line (it was a validation error of the converted scene,
+`shapes[2].material`, naming no XML). A mask on an emitting shape warns (Mitsuba emits over its holes too)."""
 
 from __future__ import annotations
 
