@@ -66,6 +66,7 @@ class Draft:
     widest: bool = False  # and the fourth's (seeds from 4000): textured cubes and spheres, OBJ variants, two-BSDF twosided, 2-4 emitters
     fifth: bool = False  # and the fifth's (seeds from 5000): two-BSDF twosided on open shapes, anisotropy, normal maps, ...
     sixth: bool = False  # and the sixth's (seeds from 6000): masks, lights inside glass, edge-on emitters, samplers, filters, ...
+    seventh: bool = False  # and the seventh's (seeds from 7000): bitmap roughness and radiance, a sun spot, narrow spots, shifts
     eye: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the camera's origin (the sixth round's edge-on emitters face across it)
     notes: list[str] = field(default_factory=list)
 
@@ -182,15 +183,29 @@ def normal_map_image(rng: np.random.Generator) -> np.ndarray:
     return ((n + 1) / 2).astype(np.float32)
 
 
-def sky_image(rng: np.random.Generator) -> np.ndarray:
-    """A 32×16 latitude-longitude sky: a gradient plus a soft bright patch."""
-    h, w = 16, 32
+def sky_image(rng: np.random.Generator, sun: bool = False) -> np.ndarray:
+    """A 32×16 latitude-longitude sky: a gradient plus a soft bright patch; ``sun``: 128×64, the patch a sun of
+    one or two texels 500-5000 times the sky (importance sampling's test: nearly all the light in a few texels)."""
+    h, w = (16, 32) if not sun else (64, 128)
     v, uu = np.mgrid[0:h, 0:w]
     up = 1.0 - v / (h - 1)
     img = np.stack([0.2 + 0.5 * up, 0.25 + 0.5 * up, 0.4 + 0.6 * up], axis=-1)
     cu, cv = rng.integers(0, w), rng.integers(2, h // 2)
-    img += 4.0 * np.exp(-((uu - cu) ** 2 + (v - cv) ** 2) / 4.0)[..., None]
+    if not sun:
+        img += 4.0 * np.exp(-((uu - cu) ** 2 + (v - cv) ** 2) / 4.0)[..., None]
+    else:
+        img[cv, cu] += rng.uniform(500, 5000) * np.array([1.0, 0.9, 0.75])
+        if rng.random() < 0.5:
+            img[cv, (cu + 1) % w] += rng.uniform(200, 2000) * np.array([1.0, 0.9, 0.75])
     return img.astype(np.float32)
+
+
+def roughness_image(rng: np.random.Generator) -> np.ndarray:
+    """A 16×16 grey roughness map (alpha 0.03-0.6): bands along u, a square patch, so a flipped lookup shows."""
+    y, x = np.mgrid[0:16, 0:16] / 15.0
+    lo, hi = rng.uniform(0.03, 0.12), rng.uniform(0.3, 0.6)
+    a = lo + (hi - lo) * (0.5 + 0.5 * np.sin(2 * np.pi * 2 * x)) * np.where((x < 0.5) & (y < 0.4), 0.3, 1.0)
+    return np.repeat(a[..., None], 3, axis=-1).astype(np.float32)
 
 
 # ---------------------------------------------------------------- plugins
@@ -248,7 +263,16 @@ def rough(d: Draft, shape: str, textured: bool = True, anisotropic: bool = False
             f'<string name="distribution" value="{dist}"/><float name="alpha_u" value="{d.u(0.05, 0.2):.3g}"/>'
             f'<float name="alpha_v" value="{d.u(0.3, 0.6):.3g}"/>'
         )
-    if d.wide and shape in UV_SHAPES and d.chance(0.2) and textured:  # a checkerboard alpha (docs/import.md: exact)
+    if d.seventh and shape in UV_SHAPES and textured and d.chance(0.6):  # a bitmap alpha (exact with nearest; bilinear warns)
+        d.files["rough.png"] = roughness_image(d.rng)
+        filt = d.pick(("nearest", "nearest", "bilinear"))
+        raw = d.pick(("true", "false"))
+        alpha = (
+            f'<texture type="bitmap" name="alpha"><string name="filename" value="rough.png"/><boolean name="raw" value="{raw}"/>'
+            f'<string name="filter_type" value="{filt}"/><transform name="to_uv"><scale x="{d.u(1, 2):.3g}"/></transform></texture>'
+        )
+        d.notes.append(f"alpha-bitmap({filt}{'/raw' if raw == 'true' else ''})")
+    elif d.wide and shape in UV_SHAPES and d.chance(0.2) and textured:  # a checkerboard alpha (docs/import.md: exact)
         a0, a1 = d.u(0.05, 0.2), d.u(0.3, 0.6)
         alpha = (
             f'<texture type="checkerboard" name="alpha"><rgb name="color0" value="{a0:.3g}"/><rgb name="color1" value="{a1:.3g}"/>'
@@ -276,6 +300,8 @@ def bsdf(d: Draft, shape: str) -> str:
     kinds = ["diffuse", "diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric", "plastic", "roughplastic"]
     if shape in ("rectangle", "disk"):
         kinds.append("thindielectric")
+    if d.seventh:  # textured roughness more often
+        kinds += ["roughconductor", "roughconductor", "roughdielectric"]
     kind = d.pick(kinds)
     if kind == "diffuse":
         textured = shape in UV_SHAPES or (d.widest and shape in ("cube", "sphere"))
@@ -459,28 +485,48 @@ def shape(d: Draft, centre: tuple[float, float, float], size: float) -> str:
     return f'<shape type="{kind}">{head.get(kind, "")}{flip}{place}{material or bsdf(d, kind)}{glow}</shape>'
 
 
+def power(d: Draft) -> float:
+    """The seventh round's lights of very different powers: a factor 10^±2 on some emitters (1 otherwise)."""
+    if d.seventh and d.chance(0.4):
+        f = 10.0 ** d.u(-2, 2)
+        d.notes.append(f"power{f:.2g}")
+        return f
+    return 1.0
+
+
 def emitter(d: Draft, kind: str) -> str:
     d.notes.append(f"emitter:{kind}")
+    scale = power(d) if kind != "constant" else 1.0
     if kind == "area":
         w, h, y = d.u(0.5, 1.5), d.u(0.5, 1.5), d.u(3, 4.5)
         x, z = d.u(-1, 1), d.u(-1, 1)
-        r = d.u(4, 10) / (w * h)
+        r = d.u(4, 10) / (w * h) * scale
+        radiance = f'<rgb name="radiance" value="{_rgb([r * d.u(0.7, 1) for _ in range(3)])}"/>'
+        if d.seventh and d.chance(0.5):  # a bitmap radiance (the texture's mean about 0.5: scaled by 2r)
+            d.files["glow.png"] = texture_image(d.rng)
+            radiance = (
+                f'<texture type="bitmap" name="radiance"><string name="filename" value="glow.png"/>'
+                f'<string name="filter_type" value="{d.pick(("nearest", "bilinear"))}"/></texture>'
+            )
+            d.notes.append("radiance-bitmap")
         return (
             f'<shape type="rectangle"><transform name="to_world"><scale x="{w:.3g}" y="{h:.3g}"/>'
             f'<rotate x="1" angle="90"/><translate x="{x:.3g}" y="{y:.3g}" z="{z:.3g}"/></transform>'
-            f'<emitter type="area"><rgb name="radiance" value="{_rgb([r * d.u(0.7, 1) for _ in range(3)])}"/></emitter></shape>'
+            f'<emitter type="area">{radiance}</emitter></shape>'
         )
     if kind == "point":
         p = (d.u(-2, 2), d.u(2, 4), d.u(-2, 2))
-        i = d.u(8, 25)
+        i = d.u(8, 25) * scale
         where = f'<point name="position" x="{p[0]:.3g}" y="{p[1]:.3g}" z="{p[2]:.3g}"/>'
         if d.wider and d.chance(0.5):
             where = f'<transform name="to_world"><translate x="{p[0]:.3g}" y="{p[1]:.3g}" z="{p[2]:.3g}"/></transform>'
         return f'<emitter type="point">{where}' f'<rgb name="intensity" value="{_rgb([i * d.u(0.7, 1) for _ in range(3)])}"/></emitter>'
     if kind == "spot":
         p = (d.u(-3, 3), d.u(2.5, 4.5), d.u(-3, 3))
-        cut = d.u(20, 45)
-        i = d.u(20, 60)
+        cut = d.u(20, 45) if not (d.seventh and d.chance(0.6)) else d.u(2, 8)  # the seventh round: narrow spots
+        i = d.u(20, 60) * scale
+        if cut < 10:
+            d.notes.append(f"spot{cut:.2g}")
         return (
             f'<emitter type="spot"><transform name="to_world"><lookat origin="{_rgb(p)}" target="{d.u(-0.5, 0.5):.3g}, 0, '
             f'{d.u(-0.5, 0.5):.3g}" up="0, 1, 0"/></transform><rgb name="intensity" value="{_rgb([i] * 3)}"/>'
@@ -491,10 +537,13 @@ def emitter(d: Draft, kind: str) -> str:
         way = f'<vector name="direction" x="{v[0]:.3g}" y="{v[1]:.3g}" z="{v[2]:.3g}"/>'
         if d.wider and d.chance(0.5):  # Mitsuba's directional shines along to_world's +z
             way = f'<transform name="to_world"><lookat origin="0, 0, 0" target="{_rgb(v)}" up="0, 1, 0"/></transform>'
-        return f'<emitter type="directional">{way}' f'<rgb name="irradiance" value="{_rgb([d.u(1, 3)] * 3)}"/></emitter>'
+        return f'<emitter type="directional">{way}' f'<rgb name="irradiance" value="{_rgb([d.u(1, 3) * scale] * 3)}"/></emitter>'
     if kind == "constant":
         return f'<emitter type="constant"><rgb name="radiance" value="{_colour(d, 0.2, 0.8)}"/></emitter>'
-    d.files["sky.exr"] = sky_image(d.rng)
+    sun = d.seventh and d.chance(0.7)
+    d.files["sky.exr"] = sky_image(d.rng, sun)
+    if sun:
+        d.notes.append("sun-spot")
     axis = "y" if not (d.wider and d.chance(0.5)) else d.pick(("x", "z"))
     turn = f'<rotate {axis}="1" angle="{d.u(0, 360):.1f}"/>'
     if d.fifth and d.chance(0.6):  # about a random axis, then about y
@@ -503,7 +552,7 @@ def emitter(d: Draft, kind: str) -> str:
         turn = f'<rotate x="{a[0]:.4f}" y="{a[1]:.4f}" z="{a[2]:.4f}" angle="{d.u(-180, 180):.1f}"/>' + turn
         d.notes.append("env-axis")
     return (
-        f'<emitter type="envmap"><string name="filename" value="sky.exr"/><float name="scale" value="{d.u(0.5, 1.5):.3g}"/>'
+        f'<emitter type="envmap"><string name="filename" value="sky.exr"/><float name="scale" value="{d.u(0.5, 1.5) * scale:.3g}"/>'
         f'<transform name="to_world">{turn}</transform></emitter>'
     )
 
@@ -549,6 +598,10 @@ def sensor(d: Draft, spp: int, width: int, height: int) -> str:
             f'<sampler type="{sampler}"><integer name="sample_count" value="{spp}"/><integer name="seed" value="$seed"/></sampler>'
             f'<film type="hdrfilm"><integer name="width" value="{width}"/><integer name="height" value="{height}"/>{filt}</film></sensor>'
         )
+    if d.seventh and kind == "perspective" and d.chance(0.5):  # a shift lens (Mitsuba's thinlens refuses one)
+        ox, oy = d.u(-0.3, 0.3), d.u(-0.3, 0.3)
+        lens += f'<float name="principal_point_offset_x" value="{ox:.3g}"/><float name="principal_point_offset_y" value="{oy:.3g}"/>'
+        d.notes.append(f"ppo({ox:.2g},{oy:.2g})")
     return (
         f'<sensor type="{kind}"><float name="fov" value="{d.u(35, 60):.3g}"/><string name="fov_axis" value="{axis}"/>'
         f'<float name="near_clip" value="{near:.3g}"/>{lens}'
@@ -561,7 +614,13 @@ def sensor(d: Draft, spp: int, width: int, height: int) -> str:
 def generate(seed: int, spp: int) -> Draft:
     """Scene ``seed``: the XML (``draft.parts`` joined by `xml_text`) and the files it names."""
     d = Draft(
-        np.random.default_rng(seed), wide=seed >= 2000, wider=seed >= 3000, widest=seed >= 4000, fifth=seed >= 5000, sixth=seed >= 6000
+        np.random.default_rng(seed),
+        wide=seed >= 2000,
+        wider=seed >= 3000,
+        widest=seed >= 4000,
+        fifth=seed >= 5000,
+        sixth=seed >= 6000,
+        seventh=seed >= 7000,
     )
     films = ((64, 64), (96, 64)) if not d.fifth else ((64, 64), (96, 64), (64, 96), (80, 48))
     if d.sixth:  # tiny and 1:3 films too
@@ -601,7 +660,7 @@ def generate(seed: int, spp: int) -> Draft:
     if d.sixth and d.chance(0.3):  # a rectangle emitter seen edge-on
         d.parts.append(edge_on_emitter(d, (d.u(-1, 1), d.u(0.5, 1.2), d.u(-1, 1)), d.u(0.4, 0.8)))
     emitters = ("area", "area", "point", "spot", "directional", "constant", "envmap")
-    first = d.pick(emitters)
+    first = d.pick(emitters if not d.seventh else ("area", "area", "spot", "spot", "envmap", "envmap", "point"))
     d.parts.append(emitter(d, first))
     if d.widest:  # two to four emitters of different kinds (at most one of constant and envmap)
         rest = [e for e in dict.fromkeys(emitters) if e != first and not (e in ("constant", "envmap") and first in ("constant", "envmap"))]
