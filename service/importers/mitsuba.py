@@ -26,7 +26,7 @@ integrator. This module places the rest:
   hold a turned v, and their checkerboards read a turned copy of the material), each
   with ``to_world`` as a matrix step and ``flip_normals``; the shape's BSDF
   (a shape without one gets Mitsuba's default: one-sided diffuse 0.5, black on an emitter) and an
-  ``area`` emitter as the shape's one-sided ``emission``.
+  ``area`` emitter as the shape's one-sided ``emission`` (a bitmap ``radiance``: ``emission_texture``).
 * emitters ``point``, ``constant``, ``spot`` (Mitsuba's falloff is clfarm's),
   ``directional``, ``envmap`` (an EXR/HDR image with ``scale`` and to_world's
   rotation; another format: its mean radiance, warning), ``sunsky`` (its sun
@@ -49,7 +49,7 @@ from . import mitsuba_uv
 from .errors import ImportRefused
 from .mitsuba_normals import rewritten, wound_against_normals
 from .mitsuba_objects import Obj, build
-from .mitsuba_plugins import VERTEX_COLOR, Context, bsdf, integrator, rfilter, rgb
+from .mitsuba_plugins import VERTEX_COLOR, Context, bsdf, integrator, rfilter, rgb, texture
 from .mitsuba_xml import read_scene
 from .result import Bounds, FileEntry, ImportResult, Options, apply_options, ensure_light, framing_camera
 from .sources import Source, confine
@@ -195,7 +195,14 @@ class _MitsubaImport:
         for e in obj.children_of("emitter"):
             if e.type != "area":
                 raise ImportRefused(f"{e.label()}: only an area emitter can be attached to a shape")
-            out["emission"] = rgb(e, "radiance", 1.0, self.ctx)
+            glow = e.child("texture", "radiance")
+            if glow is not None and glow.type == "bitmap":
+                # clfarm's emission_texture multiplies emission per (u, v): 1 × the bitmap is Mitsuba's textured
+                # radiance, its rows placed as a bitmap reflectance's (the shape's v turned below)
+                out["emission"] = [1.0, 1.0, 1.0]
+                out["emission_texture"] = texture(glow, self.ctx)
+            else:
+                out["emission"] = rgb(e, "radiance", 1.0, self.ctx)
             if t in ("obj", "ply") and not obj.get("face_normals", False, ("boolean",)):
                 # bench/scene_fuzz.py: a smooth emitting ellipsoid's image 0.8 % brighter than Mitsuba's, equal to
                 # Mitsuba's own render of it with face_normals (docs/fuzz-references.md)
@@ -231,7 +238,7 @@ class _MitsubaImport:
             grey = 0.0 if "emission" in out else 0.5
             out["material"] = {"type": "diffuse", "reflectance": [grey] * 3, "two_sided": False}
         self._vertex_colors(obj, out, materials)
-        bitmap = _bitmap_textured(out["material"], materials)
+        bitmap = _bitmap_textured(out["material"], materials) or out.get("emission_texture", {}).get("type") == "image"
         if t == "cube" and (bitmap or _anisotropic(out["material"], materials)):
             # clfarm's box parameterises its faces otherwise: as Mitsuba's own cube mesh, its (u, v) (v turned for a
             # bitmap's rows, as a rectangle's) carry the picture and the anisotropy's tangent where Mitsuba puts them

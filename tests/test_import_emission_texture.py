@@ -1,0 +1,82 @@
+"""Mitsuba's area emitter with a bitmap `radiance` imports as the shape's `emission_texture` (bench/scene_fuzz.py
+round 7: it was refused, `a texture is not supported for 'radiance'`).
+
+The bitmap's rows are placed as a bitmap reflectance's (Mitsuba's image row 0 at v = 0 on a rectangle's
+v = (y + 1) / 2: the bottom edge), so a 2 × 2 nearest bitmap seen head-on by an orthographic camera shows its
+file's bottom-left texel in the image's top-left quadrant; where Mitsuba is installed, its own image of the same
+XML (a rectangle, a disk and a cube, turned) agrees block by block."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from service.importers import Options, import_path, write_imported
+from service.scene import validate_scene
+from service.scene.texturefile import srgb_to_linear
+from worker.assets import AssetSource
+from worker.render import render_frame
+
+TEXELS = np.array([[[200, 30, 30], [30, 200, 30]], [[30, 30, 200], [220, 220, 40]]], np.uint8)  # file rows, top first
+
+
+def write_png(path: Path, texels: np.ndarray) -> None:
+    import OpenImageIO as oiio
+
+    out = oiio.ImageOutput.create(str(path))
+    out.open(str(path), oiio.ImageSpec(texels.shape[1], texels.shape[0], 3, oiio.UINT8))
+    out.write_image(texels)
+    out.close()
+
+
+def xml(shape: str, sensor: str, spp: int) -> str:
+    return f"""<scene version="3.0.0"><integrator type="path"><integer name="max_depth" value="1"/></integrator>
+<sensor type="{sensor}"><transform name="to_world">{"<scale x='1' y='1'/>" if sensor == "orthographic" else ""}
+<lookat origin="{"0,0,3" if sensor == "orthographic" else "0.3,0.2,3.5"}" target="0,0,0" up="0,1,0"/></transform>
+{"" if sensor == "orthographic" else '<float name="fov" value="50"/>'}
+<film type="hdrfilm"><integer name="width" value="16"/><integer name="height" value="16"/><rfilter type="box"/></film>
+<sampler type="independent"><integer name="sample_count" value="{spp}"/></sampler></sensor>
+<shape type="{shape}"><transform name="to_world">{'<rotate y="1" angle="20"/>' if sensor != "orthographic" else ""}</transform>
+<emitter type="area"><texture type="bitmap" name="radiance"><string name="filename" value="glow.png"/>
+<string name="filter_type" value="nearest"/></texture></emitter></shape></scene>"""
+
+
+def render_imported(path: Path, out: Path) -> np.ndarray:
+    result, source = import_path(path, options=Options())
+    shape = result.scene["shapes"][0]
+    assert shape["emission"] == [1.0, 1.0, 1.0] and shape["emission_texture"]["type"] == "image"
+    write_imported(result, source, out / "scene.json")
+    image, _ = render_frame(validate_scene(result.scene), AssetSource(base_dir=out))
+    return image.rgba[..., :3].astype(np.float64)
+
+
+def scene_file(tmp_path: Path, shape: str, sensor: str, spp: int) -> Path:
+    write_png(tmp_path / "glow.png", TEXELS)
+    path = tmp_path / f"{shape}.xml"
+    path.write_text(xml(shape, sensor, spp))
+    (tmp_path / "out").mkdir()
+    return path
+
+
+def test_the_bitmap_lies_on_the_rectangle_as_mitsuba_puts_it(tmp_path):
+    img = render_imported(scene_file(tmp_path, "rectangle", "orthographic", 4), tmp_path / "out")
+    linear = srgb_to_linear(TEXELS.astype(np.float64) / 255.0)
+    # image top-left quadrant: the file's bottom-left texel (row 0 at v = 0, the rectangle's bottom edge)
+    np.testing.assert_allclose(img[2, 2], linear[1, 0], rtol=1e-3)
+    np.testing.assert_allclose(img[2, 13], linear[1, 1], rtol=1e-3)
+    np.testing.assert_allclose(img[13, 2], linear[0, 0], rtol=1e-3)
+    np.testing.assert_allclose(img[13, 13], linear[0, 1], rtol=1e-3)
+
+
+@pytest.mark.parametrize("shape", ["rectangle", "disk", "cube"])
+def test_mitsuba_renders_the_same_glow(tmp_path, shape):
+    mi = pytest.importorskip("mitsuba")
+    mi.set_variant("scalar_rgb")
+    path = scene_file(tmp_path, shape, "perspective", 64)
+    theirs = np.array(mi.render(mi.load_file(str(path)))).astype(np.float64)[..., :3]
+    ours = render_imported(path, tmp_path / "out")
+    b = lambda a: a.reshape(4, 4, 4, 4, 3).mean(axis=(1, 3))  # noqa: E731
+    rel = np.abs(b(ours) - b(theirs)).mean() / theirs.mean()
+    assert rel < 0.03, rel
