@@ -29,7 +29,9 @@ a dielectric or roughdielectric sphere or cube), a rectangle emitter seen edge-o
 specular_reflectance and specular_transmittance, one channel low), Mitsuba's stratified, multijitter, orthogonal and
 ldsampler samplers (clfarm renders Sobol': only the noise may change), mitchell (random B, C), catmullrom and lanczos
 filters, hide_emitters, a constant sky with a sun-like directional light, 17×9 and 1:3 films, max_depth 1-3 and
-rr_depth 1-2 more often; no normal maps (round 5's documented difference). ``--only 3,7`` reruns scenes by index.
+rr_depth 1-2 more often; no normal maps (round 5's documented difference). The seventh (7000+): bitmap alphas on
+roughconductors and roughdielectrics, bitmap area radiance, envmaps with a one- or two-texel sun, narrow spot lights,
+emitters 10^±2 apart in power, principal point offsets. ``--only 3,7`` reruns scenes by index.
 """
 
 from __future__ import annotations
