@@ -2,10 +2,11 @@
 
 Closed forms: a point that lands on pixel p unshifted lands on p + (−shift_x W, +shift_y H), in the EXR's
 `worldToNDC` (the shifted glFrustum) and in the kernels' images (a small emitter's centroid: the path tracer, a
-thin lens focused on it, bdpt, the photon mapper's gather, a moving camera). An integer-pixel shift is a crop of a
-wider unshifted film with the same pixel size: the path tracer's image and bdpt's light tracing alone (its splats
-land on the shifted image), block by block. The Mitsuba importer maps a perspective's principal_point_offset_x/_y
-(ox, oy) to shift (ox, −oy); where Mitsuba is installed, the two renderers put the same emitter on the same pixel.
+thin lens focused on it, bdpt, the photon mapper's gather, a moving camera, a shift keyed within the exposure). An
+integer-pixel shift is a crop of a wider unshifted film with the same pixel size: the path tracer's image and bdpt's
+light tracing alone (its splats land on the shifted image), block by block. The Mitsuba importer maps a
+perspective's principal_point_offset_x/_y (ox, oy) to shift (ox, −oy); where Mitsuba is installed, the two
+renderers put the same emitter on the same pixel.
 Found by bench/scene_fuzz.py round 6 (the offset was dropped: docs/fuzz-references.md).
 """
 
@@ -102,6 +103,19 @@ def test_a_moving_camera_keeps_its_shift():
     }
     img, _ = render_frame(scene_at(validate_scene(d), 1))
     np.testing.assert_allclose(weighted_centre(img), pixel_of(POINT, SHIFT), atol=0.15)
+
+
+def test_a_shift_track_moves_the_film_within_the_exposure():
+    """camera.shift keyed from SHIFT at frame 1 to SHIFT + (0.05, 0.025) at frame 2, the shutter open over [1, 2]:
+    the emitter's centroid is its pixel at the mean shift (a linear track), not at the frame's own (0.8 px away)."""
+    d = emitter_scene(SHIFT)
+    d["camera"]["shutter"] = {"open": 0.0, "close": 1.0}
+    later = [SHIFT[0] + 0.05, SHIFT[1] + 0.025]
+    keys = [{"frame": 1, "value": list(SHIFT)}, {"frame": 2, "value": later}]
+    d["animation"] = {"start": 1, "end": 1, "tracks": [{"target": "camera.shift", "keys": keys}]}
+    img, _ = render_frame(scene_at(validate_scene(d), 1))
+    mean = (SHIFT[0] + 0.025, SHIFT[1] + 0.0125)
+    np.testing.assert_allclose(weighted_centre(img), pixel_of(POINT, mean), atol=0.15)
 
 
 def cornell_strip(width: int, shift_x: float, integrator: dict) -> np.ndarray:

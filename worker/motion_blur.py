@@ -394,7 +394,7 @@ def _affine(m: np.ndarray, p: np.ndarray) -> np.ndarray:
 def camera_motion(scene: Scene, ends: Ends | Literal[False] = False) -> dict:
     """The camera's motion over the open shutter (CAMERA_PARAMS' cam_moving and cam_keys, without the ``cam_``
     prefix): ``moving`` its number of keys K (0 when the shutter is closed or the camera holds still, so that a
-    still camera runs the kernels' static camera path) and ``keys`` (3 K, 4) float32, its look-at inputs at the
+    still camera runs the kernels' static camera path) and ``keys`` (4 K, 4) float32, its look-at inputs at the
     times i / (K - 1) of the shutter: the keys `service.scene.shutter_keys.camera_keys` picks, the same the
     contract checked (``ends``: `shutter_steps(scene)` if already evaluated; None: nothing moves).
 

@@ -5,7 +5,7 @@
 // The host gives the camera's look-at inputs at K evenly spaced times u_i = i / (K - 1)
 // over the shutter (its keys: the eye, the target, the up hint; the vertical half-angle
 // of the field of view, or an orthographic film's half height; a thin lens's aperture
-// radius and focus distance), K = 2 for a camera that moves on straight lines, more
+// radius and focus distance; a shift lens's film shift), K = 2 for a camera that moves on straight lines, more
 // for one that turns or follows a curved track (worker/motion_blur.py camera_steps).
 // A sample at time u in [0, 1) takes each input linearly between the two keys around
 // u (a direct index: the keys are evenly spaced) and rebuilds the look-at frame from
@@ -21,8 +21,9 @@
 #include "camera/camera.cl"
 
 // CAMERA_MOTION_KEY_ROWS float4 rows per key in cam_keys: eye (w: view, the half-angle or half
-// height), target (w: aperture radius), up hint (w: focus distance)
-#define CAMERA_MOTION_KEY_ROWS 3
+// height), target (w: aperture radius), up hint (w: focus distance), the film's shift (xy: screen units,
+// as Camera's shift_x, shift_y: camera/pinhole.cl)
+#define CAMERA_MOTION_KEY_ROWS 4
 
 typedef struct {
     int keys;                          // K >= 2 (0: the camera holds still; the rows are unused)
@@ -64,9 +65,10 @@ inline lv3 camera_primary_at(const Camera* c, const CameraMotion* m, lv2 film, l
     const lf view = camera_motion_lerp1(eye0.w, eye1.w, f);
     const lf sy = c->type == CAMERA_ORTHOGRAPHIC ? view : tan(view);
     const lf sx = sy * (c->inv_h / c->inv_w);
-    // a shift lens's film shift is held over the shutter (0 for an orthographic camera: camera/pinhole.cl)
-    const lf fx = 2.0f * film.x * c->inv_w - 1.0f + c->shift_x;
-    const lf fy = 1.0f - 2.0f * film.y * c->inv_h + c->shift_y;
+    // a shift lens's film shift, between the keys as the rest (0 for an orthographic camera: camera/pinhole.cl)
+    const lv4 shift0 = gather_f4(m->rows, r0 + 3), shift1 = gather_f4(m->rows, r1 + 3);
+    const lf fx = 2.0f * film.x * c->inv_w - 1.0f + camera_motion_lerp1(shift0.x, shift1.x, f);
+    const lf fy = 1.0f - 2.0f * film.y * c->inv_h + camera_motion_lerp1(shift0.y, shift1.y, f);
     if (c->type == CAMERA_ORTHOGRAPHIC) {
         *o = camera_clip_near(v3_add(v3_add(eye, v3_scale(right, sx * fx)), v3_scale(up, sy * fy)), g, g, c->near_clip);
         return g;

@@ -126,6 +126,8 @@ inline Camera bdpt_camera_at(const Camera* c, const CameraMotion* m, float u) {
     out.forward = g;
     out.right = right * (sy * (c->inv_h / c->inv_w));
     out.up = cross(right, g) * sy;
+    out.shift_x = camera_motion_lerp1(m->rows[r0 + 3].x, m->rows[r1 + 3].x, f);  // the film's shift then
+    out.shift_y = camera_motion_lerp1(m->rows[r0 + 3].y, m->rows[r1 + 3].y, f);
     return out;
 }
 

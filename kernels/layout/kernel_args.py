@@ -86,13 +86,13 @@ CAMERA_PARAMS = Params(
         Param("cam_type", "int"),  # a CAMERA_* code (kernels/layout/cameras.py)
         Param("cam_lens", "float4"),  # (thin lens: aperture radius, thin lens: focus distance, near clip, 0)
         # (shift_x, shift_y, 0, 0): the film's shift (service/scene/camera.py Camera.shift) in screen units, twice
-        # the scene's (kernels/camera/pinhole.cl; held over the shutter in cam_keys' 4th row of a moving camera)
+        # the scene's (kernels/camera/pinhole.cl; a moving camera's: cam_keys' 4th row of each key)
         Param("cam_shift", "float4"),
         # a camera that moves while the shutter is open (kernels/camera/camera_motion.cl): cam_moving is its
-        # number of keys K >= 2 over the shutter (0: it holds still, and cam_keys is unused); cam_keys has 3
+        # number of keys K >= 2 over the shutter (0: it holds still, and cam_keys is unused); cam_keys has 4
         # rows per key, at the times i / (K - 1) of the shutter: the eye (w: the vertical half-angle in
-        # radians, or an orthographic film's half height), the target (w: aperture radius) and the up hint
-        # (w: focus distance)
+        # radians, or an orthographic film's half height), the target (w: aperture radius), the up hint
+        # (w: focus distance) and the film's shift (xy, screen units)
         Param("cam_moving", "int"),
         Param("cam_keys", "__global const float4* restrict"),
     ),

@@ -69,13 +69,14 @@ def shutter_times(scene: Scene, u, frame: int | None = None) -> np.ndarray:
 
 
 def camera_inputs(cam: Camera, aspect: float) -> np.ndarray:
-    """One key's look-at inputs (kernels/camera/camera_motion.cl), (3, 4) float64: the eye (w: the vertical
+    """One key's look-at inputs (kernels/camera/camera_motion.cl), (4, 4) float64: the eye (w: the vertical
     half-angle, or an orthographic film's half height), the target (w: aperture radius), the up hint (w: focus
-    distance)."""
+    distance), the film's shift in screen units (2 × `Camera.shift`, 0, 0)."""
     view = 0.5 * cam.film_size(aspect)[1] if cam.type == "orthographic" else float(np.arctan(cam.tan_half_fov(aspect)))
     thin = cam.type == "thin_lens"
     aperture, focus = (float(cam.aperture_radius or 0.0), cam.focus_depth()) if thin else (0.0, 0.0)
-    return np.array([[*cam.eye, view], [*cam.target, aperture], [*cam.up, focus]], np.float64)
+    shift = [2.0 * cam.shift[0], 2.0 * cam.shift[1], 0.0, 0.0]
+    return np.array([[*cam.eye, view], [*cam.target, aperture], [*cam.up, focus], shift], np.float64)
 
 
 def _camera_tracks(scene: Scene) -> list[tuple[Any, str]]:
@@ -143,6 +144,7 @@ def camera_steps(scene: Scene, rows: np.ndarray) -> int:
         bend(eye).max() / max(distance, tiny),
         bend(hint).max() / max(float(np.linalg.norm(hint, axis=1).min()), tiny),
         bend(view).max() / (max(float(view.min()), tiny) if scene.camera.type == "orthographic" else 1.0),
+        bend(rows[:, 3, :2]).max(),  # the film's shift, in screen units (tan of an angle, as the view's)
     ]
     if focus.min() > 0:
         angles += [bend(focus).max() / float(focus.min()), bend(aperture).max() / float(focus.min())]
@@ -294,8 +296,8 @@ def frames_to_check(scene: Scene, frames: Sequence[int], limits: Limits = DEFAUL
 
     aspect = scene.film.width / scene.film.height
     probe = fields_at(np.linspace(0.0, 1.0, PROBE_INTERVALS + 1))
-    rows = np.empty((len(ks), PROBE_INTERVALS + 1, 3, 4))
-    rows[...] = camera_inputs(cam, aspect)  # view, aperture and focus: the camera's own, fixed
+    rows = np.empty((len(ks), PROBE_INTERVALS + 1, 4, 4))
+    rows[...] = camera_inputs(cam, aspect)  # view, aperture, focus and shift: the camera's own, fixed
     rows[..., 0, :3], rows[..., 1, :3], rows[..., 2, :3] = probe["eye"], probe["target"], probe["up"]
     still = (rows == rows[:, :1]).all(axis=(1, 2, 3))
     steps, decided = camera_steps_rows(scene, np.nan_to_num(rows, nan=0.0, posinf=0.0, neginf=0.0))
@@ -352,7 +354,7 @@ def _keys_clear(eye: np.ndarray, target: np.ndarray, up: np.ndarray, limits: Lim
 
 
 def camera_steps_rows(scene: Scene, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """`camera_steps` of many frames at once: ``rows`` (frames, PROBE_INTERVALS + 1, 3, 4), each frame's probes'
+    """`camera_steps` of many frames at once: ``rows`` (frames, PROBE_INTERVALS + 1, 4, 4), each frame's probes'
     inputs; (K per frame, whether it is decided: False where a bound is not finite, for `camera_steps` to
     decide). The same operations as `camera_steps`, row by row, so the same K."""
     frames = len(rows)
