@@ -52,6 +52,7 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from .cli_denoise import denoise as denoise_command
 from .logging_setup import configure_logging
@@ -386,7 +387,7 @@ def submit(
     """Upload the files the scene names (meshes, textures, volume grid) and submit it (a .gltf/.glb/.xml/.obj is
     imported first); prints the job id."""
     from .importers import format_of
-    from .importers.cli_commands import options_of, show_warnings, submit_importable
+    from .importers.cli_commands import options_of, submit_importable
 
     settings = _settings(ctx)
     with _client(settings) as client:
@@ -397,7 +398,7 @@ def submit(
             res = submit_importable(client, scene, options, settings.limits, priority, client_token, require_tags)
         else:
             res = _submit(settings, client, scene, priority, spp, client_token, allow_outside, no_cache, require_tags, frames)
-            show_warnings(res.get("warnings") or [])  # (what the farm's mesh readers left out, naming the shape and line)
+            _show_job_warnings(res)  # (what the farm's mesh readers left out, naming the shape and line)
         out.print(res["id"])
         if wait:
             raise typer.Exit(_report_end(_watch(client, res["id"])))
@@ -906,6 +907,7 @@ def _render_in_process(settings: Settings, scene, output: Path, preview: Path | 
     # the guessed meshes the scene names load on (more start only now: a guess missed them), others are let go
     assets.keep_prefetched(mesh_files(scene))
     assets.prefetch_meshes(mesh_files(scene))
+    _show_mesh_warnings(scene, assets.prefetched_warnings(mesh_files(scene)))
     with startup_gc.paused():
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -950,6 +952,25 @@ def _render_in_process(settings: Settings, scene, output: Path, preview: Path | 
         raise OutputPathError(f"the rendered image could not be written ({e.strerror or e})") from None
     console.print(f"wrote {output} in {seconds:.2f} s")
     _exit_at_once.armed = True
+
+
+def _show_mesh_warnings(scene, notes: dict) -> None:
+    """What the mesh files' readers left out (``notes``: `AssetSource.prefetched_warnings`), on stderr
+    before the render, once per file, naming the first shape that names it: what ``submit`` prints
+    from the farm's checks (service/asset_checks.py), there per shape."""
+    shown: set = set()
+    for i, shape in enumerate(scene.shapes):
+        key = (getattr(shape, "file", None), getattr(shape, "asset", None), getattr(shape, "format", None))
+        if key in notes and key not in shown:
+            shown.add(key)
+            for note in notes[key]:
+                console.print(f"[yellow]warning:[/] {escape(f'shapes[{i}].file ({key[0]}): {note}')}", highlight=False)
+
+
+def _show_job_warnings(res: dict) -> None:
+    """The warnings the farm gave a submitted scene (what its mesh readers left out, naming the shape)."""
+    for w in res.get("warnings") or []:
+        console.print(f"[yellow]warning:[/] {escape(w)}", highlight=False)  # (a file's text may hold [ ])
 
 
 class _InProcessHeadStart:
@@ -1009,6 +1030,7 @@ def _render_on_farm(
     with FarmClient(url, settings.token) as client:
         farm_scene = prepare_scene(data, scene_path.parent, client, settings.limits, allow_outside=allow_outside)
         res = client.submit(farm_scene)
+        _show_job_warnings(res)
         job = _watch(client, res["id"])
         code = _report_end(job)
         if code == 0:

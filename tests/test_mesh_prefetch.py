@@ -102,3 +102,42 @@ def test_keep_prefetched_lets_go_of_the_guesses_the_scene_does_not_name(tmp_path
     assert list(assets._meshes) == [("b.obj", None, "obj")]
     want = load_mesh((tmp_path / "b.obj").read_bytes(), "obj")
     assert assets.mesh("b.obj", None, "obj").vertices.tobytes() == want.vertices.tobytes()
+
+
+def test_prefetched_warnings_wait_for_the_loads_and_leave_the_meshes_to_take(tmp_path):
+    (tmp_path / "lines.obj").write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nl 1 2\nf 1 2 3\n")
+    (tmp_path / "bad.obj").write_text("v 0 0 0\nf 1 2 9\n")
+    _obj(tmp_path / "clean.obj")
+    keys = [("lines.obj", None, "obj"), ("bad.obj", None, "obj"), ("clean.obj", None, "obj")]
+    assets = AssetSource(base_dir=tmp_path)
+    assets.prefetch_meshes(keys)
+    notes = assets.prefetched_warnings(keys)
+    assert list(notes) == [keys[0], keys[2]]  # the failed load left out: `mesh` raises it
+    assert notes[keys[2]] == () and any("'l' line(s)" in w for w in notes[keys[0]])
+    assert len(assets.mesh(*keys[0]).faces) == 1 and not any(k == keys[0] for k in assets._meshes)
+    with pytest.raises(MeshFileError, match="bad.obj"):
+        assets.mesh(*keys[1])
+
+
+def test_render_in_process_prints_each_mesh_files_warnings_once_before_rendering(tmp_path):
+    """`clfarm render --in-process scene.json`: what the OBJ reader left out, on stderr, once per
+    file (two shapes name lines.obj), before the image is written; as `clfarm submit` prints the farm's."""
+    import json
+
+    from farm_fixtures import tiny_scene
+    from inprocess_cli import clfarm_in_process
+
+    (tmp_path / "lines.obj").write_text("v -1 0 -1\nv 1 0 -1\nv 0 1 -1\nl 1 2\nl 2 3\nf 1 2 3\n")
+    (tmp_path / "concave.obj").write_text("v 0 0 0\nv 2 0 0\nv 2 2 0\nv 1 0.5 0\nv 0 2 0\nf 1 2 3 4 5\n")
+    _obj(tmp_path / "clean.obj")
+    doc = tiny_scene(width=16, height=16, spp=1)
+    doc["shapes"] += [{"type": "mesh", "file": f} for f in ("lines.obj", "clean.obj", "lines.obj", "concave.obj")]
+    (tmp_path / "scene.json").write_text(json.dumps(doc))
+    r = clfarm_in_process("render", tmp_path / "scene.json", "-o", tmp_path / "out.exr", "--in-process")
+    assert r.exit_code == 0, r.stderr
+    err = " ".join(r.stderr.split())
+    lines = "warning: shapes[3].file (lines.obj): line 4: 2 'l' line(s) (polylines) ignored"
+    concave = "warning: shapes[6].file (concave.obj): line 6 ('f 1 2 3 4 5'): 1 concave polygon(s) fan-triangulated"
+    assert err.count(lines) == 1 and err.count(concave) == 1 and err.count("warning:") == 2
+    assert "shapes[5]" not in err and "clean.obj" not in err
+    assert err.index("warning:") < err.index("wrote ")

@@ -156,6 +156,19 @@ class AssetSource:
 
         threading.Thread(target=load_all, daemon=True, name="clfarm-mesh-prefetch").start()
 
+    def prefetched_warnings(self, keys: Iterable[MeshKey]) -> dict[MeshKey, tuple[str, ...]]:
+        """The reader's warnings (``MeshData.warnings``: an OBJ's ignored lines, concave polygons) of
+        each of these meshes that `prefetch_meshes` is loading, waited for and left for `mesh` to take:
+        what ``render --in-process`` prints before it renders. A load that failed is left out (`mesh`
+        raises its error, naming the file)."""
+        found: dict[MeshKey, tuple[str, ...]] = {}
+        for key in dict.fromkeys(keys):
+            pending = self._meshes.get(key)
+            if pending is None or pending.cancelled() or pending.exception() is not None:
+                continue
+            found[key] = pending.result().warnings
+        return found
+
     def keep_prefetched(self, keys: Iterable[MeshKey]) -> None:
         """Let go of the prefetched meshes whose keys are not in ``keys`` (a load not started yet
         is not started): what `mesh_files_of_document` guessed and the validated scene does not name."""

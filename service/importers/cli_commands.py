@@ -23,6 +23,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from rich.console import Console
+from rich.markup import escape
 
 from ..scene import Limits, validate_scene
 from . import Options, format_of, import_bytes, import_path, parse_defines, parse_resolution, write_imported
@@ -46,7 +47,7 @@ def options_of(
 
 def show_warnings(warnings: list[str]) -> None:
     for w in warnings:
-        console.print(f"[yellow]warning:[/] {w}", highlight=False)
+        console.print(f"[yellow]warning:[/] {escape(w)}", highlight=False)  # (a file's text may hold [ ])
 
 
 def import_to(file: Path, output: Path, options: Options, limits: Limits) -> list[Path]:
