@@ -65,7 +65,7 @@ class _MitsubaImport:
         self.warnings: list[str] = []
         self.files: dict[str, FileEntry] = {}
         self.bounds = Bounds()
-        self.pending_meshes: list[tuple[str, str, np.ndarray]] = []
+        self.pending_meshes: list[tuple[str, str, np.ndarray, str]] = []  # (filename, obj/ply, to_world, the shape's label)
         self.turned_materials: dict[str, str] = {}  # a named material -> its copy for turned-v shapes (mitsuba_uv)
         self.ctx = Context(self.warnings, self.add_file, self.derive_file)
 
@@ -111,6 +111,7 @@ class _MitsubaImport:
                 lights.append(self._emitter(obj, len(shapes)))
         if len(shapes) > self.limits.max_shapes:
             raise ImportRefused(f"{self.label}: {len(shapes)} shapes exceed the limit max_shapes={self.limits.max_shapes}")
+        self._mesh_bounds()  # every mesh file read once here: its reader's warnings (ignored OBJ lines, concave polygons)
         for m in materials.values():  # a vertex-colour material's shapes hold their own copies (_vertex_colors)
             if m.get("reflectance") == VERTEX_COLOR:
                 m["reflectance"] = [1.0, 1.0, 1.0]
@@ -148,7 +149,7 @@ class _MitsubaImport:
             if not name.lower().endswith(f".{t}"):
                 raise ImportRefused(f"{obj.label()}: '{uri}' does not end in .{t}")
             out = {"type": "mesh", "file": name, "transform": [{"matrix": _rows(m)}]}
-            self.pending_meshes.append((uri, t, m))
+            self.pending_meshes.append((uri, t, m, obj.label()))
             if obj.get("face_normals", False, ("boolean",)):
                 if _has_normals(self.source.read(uri, obj.label()), t):  # without them clfarm shades flat: exact
                     self.ctx.warn(obj, "face_normals dropped (the file's vertex normals are used)")
@@ -316,12 +317,19 @@ class _MitsubaImport:
         return bool(np.linalg.norm(corners - eye, axis=1).max() > distance)
 
     def _mesh_bounds(self) -> None:
-        for uri, fmt, m in self.pending_meshes:
-            try:
-                mesh = load_mesh(self.source.read(uri, f"shape '{uri}'"), fmt, max_coordinate=self.limits.max_coordinate)
-            except MeshFileError as e:
-                raise ImportRefused(f"shape '{uri}': {e}") from None
-            self.bounds.add(_apply(m, np.asarray(mesh.vertices)))
+        """The shapes' mesh files read (each once): their bounds, and what their readers leave out as
+        warnings naming the first shape that references the file (a derived copy, smoothed or
+        rewound, holds only what was kept: the original's lines are told here)."""
+        loaded: dict[tuple[str, str], np.ndarray] = {}
+        for uri, fmt, m, where in self.pending_meshes:
+            if (uri, fmt) not in loaded:
+                try:
+                    mesh = load_mesh(self.source.read(uri, f"shape '{uri}'"), fmt, max_coordinate=self.limits.max_coordinate)
+                except MeshFileError as e:
+                    raise ImportRefused(f"shape '{uri}': {e}") from None
+                loaded[(uri, fmt)] = np.asarray(mesh.vertices)
+                self.warnings.extend(f"{where}: '{uri}': {note}" for note in mesh.warnings)
+            self.bounds.add(_apply(m, loaded[(uri, fmt)]))
         self.pending_meshes = []
 
     # -- emitters -------------------------------------------------------------------------
