@@ -53,6 +53,7 @@ from ..scene import Limits
 from .errors import ImportRefused
 from .gltf_animation import AnimationImport
 from .gltf_checks import Layout, accessor_layout, buffer_bytes, data_uri_bytes, decode_accessor, decode_indices, element, integer
+from .gltf_extensions import TOLD_PER_ELEMENT, compressed_view, material_extension_names, texture_warning
 from .gltf_materials import map_material
 from .result import DEFAULT_FILM, Bounds, FileEntry, ImportResult, Options, apply_options, ensure_light, framing_camera
 from .sources import Source, confine
@@ -269,8 +270,9 @@ class _GltfImport:
         used = self.doc.get("extensionsUsed") or []
         required = self.doc.get("extensionsRequired") or []
         self.quantized = "KHR_mesh_quantization" in (used if isinstance(used, list) else []) + required
+        told = TOLD_PER_ELEMENT | material_extension_names(self.doc)  # (those: named where each is used)
         for i, name in enumerate(used if isinstance(used, list) else []):
-            if name not in SUPPORTED_EXTENSIONS:
+            if name not in SUPPORTED_EXTENSIONS and name not in told:
                 self.warnings.append(f"extensionsUsed[{i}]: the optional extension '{name}' is not supported; ignored")
         if drawn_primitives(self.doc, self.limits.max_shapes) > self.limits.max_shapes:
             raise ImportRefused(f"nodes: the scene's primitives (all instances) exceed the limit max_shapes={self.limits.max_shapes}")
@@ -362,6 +364,8 @@ class _GltfImport:
                 if "POSITION" not in attrs:
                     raise ImportRefused(f"{where}.attributes.POSITION: a primitive needs positions")
                 layouts = self._attributes(attrs, where)
+                for name, lay in layouts.items():
+                    compressed_view(self.doc, lay.index, f"{where}.attributes.{name}", self.blob is not None)
                 nv = layouts["POSITION"].count
                 for name, lay in layouts.items():
                     if lay.count != nv:
@@ -370,6 +374,7 @@ class _GltfImport:
                     layouts["indices"] = accessor_layout(
                         self.doc, prim["indices"], f"{where}.indices", ("SCALAR",), INDEX, 3 * limits.max_triangles
                     )
+                    compressed_view(self.doc, layouts["indices"].index, f"{where}.indices", self.blob is not None)
                     n = layouts["indices"].count
                 else:
                     n = nv
@@ -515,8 +520,8 @@ class _GltfImport:
         if info.get("texCoord", 0) != 0:
             self.warnings.append(f"{where}.texCoord: {info.get('texCoord')} — only TEXCOORD_0 is used")
         source = tex.get("source")
-        if source is None:
-            self.warnings.append(f"textures[{tex_index}]: no source image (an extension's image format?); texture dropped")
+        if source is None:  # (a KTX2 or WebP image only: gltf_extensions.py)
+            self.warnings.append(texture_warning(tex, tex_index, where) or f"textures[{tex_index}]: no source image; texture dropped")
             return None
         file = self._image(source, f"textures[{tex_index}].source")
         out: dict = {"type": "image", "file": file, "colorspace": "srgb" if colour else "linear"}

@@ -34,6 +34,8 @@ emissiveFactor × KHR_materials_emissive_       the shape's ``emission`` (two-si
 strength
 emissiveTexture                                the shape's ``emission_texture`` (sRGB) × emission: exact
 occlusionTexture                               dropped (warning: the path tracer computes the occlusion)
+KHR_materials_clearcoat, _sheen, _specular,    dropped, each named (warning: gltf_extensions.py)
+_volume's absorption, _ior when opaque, others
 =============================================  ==========================================================
 
 Every texture keeps its glTF textureInfo in `Mapped.textures`: the importer
@@ -46,6 +48,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+
+from .gltf_extensions import material_warnings
 
 DEFAULT_MATERIAL: dict = {"pbrMetallicRoughness": {}}
 ROUGHNESS_MIN = 0.01  # gltf_pbr's and the rough materials' lower bound (GGX alpha >= 1e-4)
@@ -173,6 +177,7 @@ def map_material(mat: dict | None, label: str, texture_of: TextureOf) -> Mapped:
         out.emission_texture = texture(mat.get("emissiveTexture"), f"{label}.emissiveTexture", True)
     if isinstance(mat.get("occlusionTexture"), dict):
         warn(f"{label}.occlusionTexture: dropped (the path tracer computes the occlusion itself)")
+    out.warnings += material_warnings(mat, label, transmissive=transmission > 0.0)  # clearcoat, sheen, specular...
     return out
 
 
