@@ -70,8 +70,11 @@ def test_unsupported_extension_required(tmp_path):
     d["nodes"] = [{"mesh": 0}]
     d["extensionsRequired"] = ["KHR_texture_transform", "KHR_draco_mesh_compression"]
     _refused(lambda: _gltf(d, tmp_path), "extensionsRequired[1]", "KHR_draco_mesh_compression")
-    d["extensionsUsed"], d["extensionsRequired"] = ["EXT_meshopt_compression"], []  # optional: imported, with a warning
-    assert any("extensionsUsed[0]" in w and "EXT_meshopt_compression" in w for w in _gltf(d, tmp_path).warnings)
+    d["extensionsUsed"], d["extensionsRequired"] = ["EXT_meshopt_compression", "EXT_vendor_thing"], []  # optional: imported
+    warnings = _gltf(d, tmp_path).warnings
+    assert any("extensionsUsed[1]" in w and "EXT_vendor_thing" in w for w in warnings)
+    # meshopt is checked where a buffer view uses it (tests/test_import_gltf_extensions.py): none does here, nothing to tell
+    assert not any("EXT_meshopt_compression" in w for w in warnings)
 
 
 @pytest.mark.parametrize("uri", ["../secret.bin", "/etc/passwd", "a/../../b.bin", "file:///etc/passwd", "C:/x.bin"])
