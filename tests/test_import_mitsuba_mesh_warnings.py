@@ -35,7 +35,7 @@ def test_the_referenced_mesh_files_warnings_name_the_shape_and_the_line(tmp_path
     assert result.scene["shapes"][0]["file"].startswith("mitsuba-derived/")  # the copy the farm would check
     mesh = [w for w in result.warnings if "lines.obj" in w or "concave.obj" in w or "clean.ply" in w]
     assert len(mesh) == 2, mesh  # lines.obj once (two shapes name it), clean.ply none
-    assert mesh[0].startswith('<shape type="obj"> (s.xml line 5): \'lines.obj\': line 4: 2 \'l\' line(s) (polylines) ignored')
+    assert mesh[0].startswith("<shape type=\"obj\"> (s.xml line 5): 'lines.obj': line 4: 2 'l' line(s) (polylines) ignored")
     assert mesh[1].startswith("<shape type=\"obj\"> (s.xml line 8): 'concave.obj': line 7 ('f 1//1 2//1 3//1 4//1 5//1'): ")
     assert "1 concave polygon(s) fan-triangulated" in mesh[1]
 

@@ -84,13 +84,15 @@ def _volume_warnings(value, where: str, transmissive: bool) -> list[str]:
     out = []
     colour = value.get("attenuationColor", [1.0, 1.0, 1.0])
     if "attenuationDistance" in value and colour != [1.0, 1.0, 1.0]:
-        out.append(f"{where}: attenuationColor {colour} over attenuationDistance {value['attenuationDistance']} dropped (no absorption inside)")
+        out.append(
+            f"{where}: attenuationColor {colour} over attenuationDistance {value['attenuationDistance']} dropped (no absorption inside)"
+        )
     if isinstance(value.get("thicknessTexture"), dict):
         out.append(f"{where}.thicknessTexture: dropped (clfarm traces the mesh's own thickness)")
     return out
 
 
-def texture_warning(tex: dict, tex_index: int, where: str) -> str | None:
+def texture_warning(tex: dict, tex_index: object, where: str) -> str | None:
     """The warning for texture ``tex`` whose image is only in an image-format extension (no fallback
     ``source``), naming the extension and ``where`` (the material's textureInfo); None otherwise."""
     ext = tex.get("extensions")
@@ -115,9 +117,9 @@ def compressed_view(doc: dict, accessor_index: int, where: str, glb: bool) -> No
         view = views[view_index] if view_index is not None else None
         if not isinstance(view, dict) or "EXT_meshopt_compression" not in (view.get("extensions") or {}):
             return
-        buffer_index = view.get("buffer")
+        buffer_index: int = view["buffer"]
         buf = buffers[buffer_index]
-    except (IndexError, TypeError, AttributeError):
+    except (IndexError, KeyError, TypeError, AttributeError):
         return  # (malformed: the accessor's own checks name it)
     fallback = isinstance(buf, dict) and bool(((buf.get("extensions") or {}).get("EXT_meshopt_compression") or {}).get("fallback"))
     has_bytes = isinstance(buf, dict) and (buf.get("uri") is not None or (glb and buffer_index == 0 and not fallback))
