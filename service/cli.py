@@ -907,7 +907,6 @@ def _render_in_process(settings: Settings, scene, output: Path, preview: Path | 
     # the guessed meshes the scene names load on (more start only now: a guess missed them), others are let go
     assets.keep_prefetched(mesh_files(scene))
     assets.prefetch_meshes(mesh_files(scene))
-    _show_mesh_warnings(scene, assets.prefetched_warnings(mesh_files(scene)))
     with startup_gc.paused():
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -921,6 +920,9 @@ def _render_in_process(settings: Settings, scene, output: Path, preview: Path | 
         from .scene import tile_grid
 
     startup_timeline.mark("worker imported")
+    # waited for here, after the worker's imports (the loads ran beside them; compile_scene would wait for them
+    # next), so that what the readers left out is told before the progress bar starts
+    _show_mesh_warnings(scene, assets.prefetched_warnings(mesh_files(scene)))
     total = len(tile_grid(scene.film))
     with Progress(
         TextColumn("[bold]rendering"), BarColumn(), MofNCompleteColumn(), TextColumn("tiles"), TimeElapsedColumn(), console=console
