@@ -35,7 +35,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 MIB = 2**20
-CASES = ("texture", "volume")
+CASES = ("texture", "volume", "envmap", "nrrd")
 
 
 def _status_kib(field: str) -> int:
@@ -92,6 +92,43 @@ def volume_scene(folder: Path, side: int) -> dict:
     }
 
 
+def envmap_scene(folder: Path, side: int) -> dict:
+    """An equirectangular EXR envmap of (2 side) × side texels: a half-float gradient (every texel lit,
+    the rows different), zip-compressed (a few MB on disk)."""
+    import OpenImageIO as oiio
+
+    buf = oiio.ImageBuf(oiio.ImageSpec(2 * side, side, 3, oiio.HALF))
+    oiio.ImageBufAlgo.fill(buf, (4.0, 2.0, 1.0), (0.1, 0.2, 0.4))
+    buf.specmod().attribute("compression", "zip")
+    assert buf.write(str(folder / "sky.exr")), buf.geterror()
+    return {
+        "name": "big-envmap",
+        "camera": {"eye": [0, 0, 3], "target": [0, 0, 0], "fov": 40},
+        "film": {"width": 16, "height": 16, "tile_size": 16},
+        "integrator": {"type": "path", "spp": 1, "max_depth": 2},
+        "materials": {"grey": {"type": "diffuse", "reflectance": [0.5, 0.5, 0.5]}},
+        "shapes": [{"type": "sphere", "center": [0, 0, 0], "radius": 0.5, "material": "grey"}],
+        "lights": [{"type": "environment", "file": "sky.exr"}],
+    }
+
+
+def nrrd_volume_scene(folder: Path, side: int) -> dict:
+    """A volume scene over a side³ float32 gzip NRRD grid (a slab of 0.5 in zeros: a small file)."""
+    import gzip
+
+    header = f"NRRD0004\ntype: float\ndimension: 3\nsizes: {side} {side} {side}\nendian: little\nencoding: gzip\n\n"
+    plane = np.zeros((side, side), np.float32).tobytes()
+    half = np.full((side, side), 0.5, np.float32).tobytes()
+    with open(folder / "big.nrrd", "wb") as f:
+        f.write(header.encode())
+        with gzip.GzipFile(fileobj=f, mode="wb", compresslevel=1) as z:
+            for k in range(side):
+                z.write(half if side // 4 <= k < 3 * side // 4 else plane)
+    scene = volume_scene(folder, 2)
+    scene["volume"] = {**scene["volume"], "file": "big.nrrd", "format": "nrrd"}
+    return scene
+
+
 def child(case: str, folder: Path, side: int) -> dict:
     """One case in this (fresh) process: its RSS figures."""
     from service.scene import validate_scene
@@ -100,7 +137,8 @@ def child(case: str, folder: Path, side: int) -> dict:
     from worker.device import default_device
     from worker.render import SceneRenderer
 
-    data = texture_scene(folder, side) if case == "texture" else volume_scene(folder, side)
+    make = {"texture": texture_scene, "volume": volume_scene, "envmap": envmap_scene, "nrrd": nrrd_volume_scene}[case]
+    data = make(folder, side)
     scene = validate_scene(data)
     device = default_device()
     base = _status_kib("VmRSS") * 1024
@@ -109,6 +147,8 @@ def child(case: str, folder: Path, side: int) -> dict:
     if case == "texture":
         textures = renderer.compiled.textures
         device_bytes = textures.texels.nbytes + textures.levels.nbytes
+    elif case == "envmap":
+        device_bytes = renderer.compiled.envmap.nbytes
     else:
         integ = renderer.integrator
         device_bytes = int(integ.grid_buf.size) + int(integ.occ_buf.size)
@@ -176,6 +216,8 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description="peak RSS of the largest texture and volume against their device buffers")
     ap.add_argument("--texture-side", type=int, default=8192)
     ap.add_argument("--volume-side", type=int, default=512)
+    ap.add_argument("--envmap-side", type=int, default=5792, help="the envmap's height (width 2x: 64 Mi texels)")
+    ap.add_argument("--nrrd-side", type=int, default=512)
     ap.add_argument("--farm-volume-side", type=int, default=400)
     ap.add_argument("--skip-farm", action="store_true")
     ap.add_argument("--rounds", type=int, default=1)
@@ -193,7 +235,8 @@ def main(argv: list[str] | None = None) -> None:
         runs["farm volume"] = []
     for _ in range(args.rounds):
         for case in cases:
-            runs[case].append(run_case(case, args.texture_side if case == "texture" else args.volume_side))
+            sides = {"texture": args.texture_side, "volume": args.volume_side, "envmap": args.envmap_side, "nrrd": args.nrrd_side}
+            runs[case].append(run_case(case, sides[case]))
         if "farm volume" in runs:
             runs["farm volume"].append(farm_volume(args.farm_volume_side))
     print(f"{'case':<12} {'base MiB':>9} {'peak MiB':>9} {'device MiB':>11} {'(peak-base)/device':>19}")

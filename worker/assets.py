@@ -94,6 +94,15 @@ class AssetSource:
             raise AssetError("names neither a file nor an asset")
         return self.asset_bytes(asset)
 
+    def source_path(self, file: str | None, asset: str | None) -> Path | None:
+        """The file holding a scene's ``file`` or ``asset`` where there is one on this machine (the scene's
+        file, the asset in a verified local cache), else None (the caller fetches its bytes): a reader
+        that opens files (OpenImageIO) then needs no copy of them in memory."""
+        if file:
+            path = self._resolve(file)
+            return path if path.is_file() else None  # (file_bytes then says why it cannot be read)
+        return self._fetch_file(asset) if asset and self._fetch_file else None
+
     def source_view(self, file: str | None, asset: str | None) -> bytes | memoryview:
         """`source_bytes`, as a read-only mapping of the file where there is one (the scene's file, or the
         asset in a verified local cache: ``fetch_file``): no copy in memory, its pages read as they are

@@ -18,7 +18,7 @@ never divides by zero; a row of zero weight gets a uniform conditional CDF (it i
 never chosen by the marginal).
 
 The arrays are float32 for the device (kernels/lights/envmap.cl), built in
-float64 and normalised so that every CDF starts at 0 and ends at exactly 1:
+float64 a band of rows at a time (`fill`, straight into the device buffer's views) and normalised so that every CDF starts at 0 and ends at exactly 1:
 ``marginal_cdf`` (H + 1), ``conditional_cdf`` (H, W + 1) and ``pdf`` (H, W),
 the density p(u, v) of each texel. The image's row 0 is v = 0, the top (+Y, θ = 0:
 the mapping of envmap.cl, Mitsuba 3's envmap convention).
@@ -56,11 +56,13 @@ def luminance(image: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(lum) & (lum > 0.0), lum, 0.0)
 
 
-def sampling_weights(image: np.ndarray) -> np.ndarray:
-    """f[j, i] = luminance × sin θ_j (float64), the unnormalised density of texel (j, i)."""
+def sampling_weights(image: np.ndarray, first_row: int = 0, height: int | None = None) -> np.ndarray:
+    """f[j, i] = luminance × sin θ_j (float64), the unnormalised density of texel (j, i). ``image`` may be a
+    band of rows of a taller image: rows ``first_row`` on of an image ``height`` rows tall (θ is the whole
+    image's)."""
     lum = luminance(image)
-    h = lum.shape[0]
-    sin_theta = np.sin(np.pi * (np.arange(h) + 0.5) / h)
+    h = lum.shape[0] if height is None else height
+    sin_theta = np.sin(np.pi * (np.arange(first_row, first_row + lum.shape[0]) + 0.5) / h)
     return lum * sin_theta[:, None]
 
 
@@ -76,23 +78,53 @@ def _cdf(weights: np.ndarray) -> np.ndarray:
     return c
 
 
-def build(image: np.ndarray) -> EnvmapDistribution:
-    """The distribution of an equirectangular image (H, W[, C]); H, W >= 1."""
-    f = sampling_weights(image)
-    h, w = f.shape
+BAND_TEXELS = 1 << 20
+"""Texels whose float64 temporaries (luminance, weights, CDF: ~40 bytes a texel) exist at once in `fill`."""
+
+
+def fill(
+    image: np.ndarray,
+    pdf: np.ndarray,
+    marginal_cdf: np.ndarray,
+    conditional_cdf: np.ndarray,
+    band_texels: int = BAND_TEXELS,
+) -> None:
+    """Write the distribution of ``image`` (H, W[, C]) into the float32 arrays ``pdf`` (H, W),
+    ``marginal_cdf`` (H + 1) and ``conditional_cdf`` (H, W + 1) (views of a device buffer), a band of
+    rows at a time: the float64 work (a whole-image luminance, weights, CDFs and pdf took ~8× the
+    image's float32 size) exists for one band only, and the result does not depend on the band's
+    size (each row's CDF is its own; the total is the sum of the row sums). Two passes: the
+    conditional CDFs and the row sums, then the pdf (which needs the total)."""
+    if image.ndim not in (2, 3):
+        raise ValueError(f"image: expected (H, W) or (H, W, C), got shape {image.shape}")
+    h, w = image.shape[0], image.shape[1]
     if h < 1 or w < 1:
         raise ValueError(f"image: must be at least 1×1, got {w}×{h}")
-    total = f.sum()
-    if not total > 0.0:
-        f = np.ones_like(f)
-        total = f.sum()
-    conditional = _cdf(f)
-    marginal = _cdf(f.sum(axis=1))
-    pdf = f * (w * h / total)
-    return EnvmapDistribution(
-        width=w,
-        height=h,
-        marginal_cdf=marginal.astype(np.float32),
-        conditional_cdf=np.ascontiguousarray(conditional.astype(np.float32)),
-        pdf=np.ascontiguousarray(pdf.astype(np.float32)),
-    )
+    step = max(1, band_texels // w)
+    bands = [(y, min(y + step, h)) for y in range(0, h, step)]
+    row_sums = np.empty(h, np.float64)
+    for y0, y1 in bands:
+        f = sampling_weights(image[y0:y1], y0, h)
+        row_sums[y0:y1] = f.sum(axis=1)
+        conditional_cdf[y0:y1] = _cdf(f)
+    total = row_sums.sum()
+    if not total > 0.0:  # black: uniform (u, v)
+        row_sums[:] = w
+        conditional_cdf[:] = np.arange(w + 1) / w
+        conditional_cdf[:, -1] = 1.0
+        pdf[:] = 1.0
+    else:
+        scale = w * h / total
+        for y0, y1 in bands:
+            pdf[y0:y1] = sampling_weights(image[y0:y1], y0, h) * scale
+    marginal_cdf[:] = _cdf(row_sums)
+
+
+def build(image: np.ndarray, band_texels: int = BAND_TEXELS) -> EnvmapDistribution:
+    """The distribution of an equirectangular image (H, W[, C]); H, W >= 1 (`fill` into fresh arrays)."""
+    h, w = (image.shape[0], image.shape[1]) if image.ndim >= 2 else (0, 0)
+    pdf = np.empty((h, w), np.float32)
+    marginal = np.empty(h + 1, np.float32)
+    conditional = np.empty((h, w + 1), np.float32)
+    fill(image, pdf, marginal, conditional, band_texels)
+    return EnvmapDistribution(width=w, height=h, marginal_cdf=marginal, conditional_cdf=conditional, pdf=pdf)

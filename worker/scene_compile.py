@@ -989,7 +989,13 @@ def compile_scene(
 
 def environment_image(scene: Scene, assets: AssetSource, max_texels: int) -> np.ndarray:
     """The environment image buffer (kernels/layout/lights.py: ENVMAP, then its arrays), or an
-    empty one: the radiance times scale, and worker/envmap_distribution.py's sampling arrays."""
+    empty one: the radiance times scale, and worker/envmap_distribution.py's sampling arrays.
+
+    The image is decoded straight into the buffer's radiance (`load_texture`'s ``into``), read from
+    the scene's file or the asset cache's file where there is one (no copy of the file's bytes),
+    scaled in place, and its distribution written into the buffer's other arrays a band at a time:
+    at the max_texture_texels limit (64 Mi texels, a 1.25 GiB buffer) the worker's peak was ~5x the
+    buffer (a scaled copy, float64 luminance and CDFs of the whole image, a concatenated copy)."""
     env = scene.environment()
     if env is None or not env.has_image:
         return np.zeros(0, np.float32)
@@ -998,37 +1004,80 @@ def environment_image(scene: Scene, assets: AssetSource, max_texels: int) -> np.
     from .texture_atlas import TextureLimitError
 
     where = next(w for w, _, _ in scene.environment_images())
-    data = assets.file_bytes(env.file) if env.file else assets.asset_bytes(str(env.asset))
+    path = assets.source_path(env.file, env.asset)
+    data = path if path is not None else assets.file_bytes(env.file) if env.file else assets.asset_bytes(str(env.asset))
+    made: list[np.ndarray] = []
+
+    def into(height: int, width: int) -> np.ndarray:
+        made.append(envmap_empty(height, width))
+        return envmap_views(made[0])[0]
+
     try:
-        image = load_texture(data, str(env.format), "linear", max_texels=max_texels, clamp=False)
+        radiance = load_texture(data, str(env.format), "linear", max_texels=max_texels, clamp=False, into=into)
     except ValueError as e:
         raise TextureLimitError(f"{where}: {e}") from None
-    return envmap_buffer(image * np.float32(env.scale), env.rotation_matrix())
+    del data
+    radiance *= np.float32(env.scale)
+    return envmap_fill(made[0], env.rotation_matrix())
+
+
+def envmap_empty(height: int, width: int) -> np.ndarray:
+    """An ENVMAP buffer for a width × height image, its head written, its arrays not (aligned:
+    worker/zero_copy.py's read_only_buffer makes the device buffer over it, no copy on a CPU device)."""
+    n_head = ENVMAP_DTYPE.itemsize // 4
+    h, w = height, width
+    offsets = np.cumsum([n_head, h * w * 3, h * w, h + 1])
+    buffer = aligned_empty(int(offsets[-1]) + h * (w + 1), np.float32)  # (the device reads it in place)
+    head = buffer[:n_head].view(ENVMAP_DTYPE)
+    head[...] = np.zeros(1, ENVMAP_DTYPE)
+    head["width"], head["height"] = w, h
+    head["radiance"], head["pdf"], head["marginal"], head["conditional"] = offsets
+    return buffer
+
+
+def envmap_views(buffer: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The (H, W, 3) radiance, (H, W) pdf, (H + 1) marginal and (H, W + 1) conditional views of an ENVMAP buffer."""
+    head = buffer[: ENVMAP_DTYPE.itemsize // 4].view(ENVMAP_DTYPE)[0]
+    w, h = int(head["width"]), int(head["height"])
+    rad, pdf, mar, con = (int(head[k]) for k in ("radiance", "pdf", "marginal", "conditional"))
+    return (
+        buffer[rad : rad + h * w * 3].reshape(h, w, 3),
+        buffer[pdf : pdf + h * w].reshape(h, w),
+        buffer[mar : mar + h + 1],
+        buffer[con : con + h * (w + 1)].reshape(h, w + 1),
+    )
+
+
+def envmap_fill(buffer: np.ndarray, to_world: np.ndarray) -> np.ndarray:
+    """``buffer`` (`envmap_empty`, its radiance written) with its rotation and sampling arrays written."""
+    from .envmap_distribution import fill
+
+    head = buffer[: ENVMAP_DTYPE.itemsize // 4].view(ENVMAP_DTYPE)
+    head["rows"] = np.asarray(to_world, np.float64).reshape(9)
+    radiance, pdf, marginal, conditional = envmap_views(buffer)
+    fill(radiance, pdf, marginal, conditional)
+    return buffer
 
 
 def envmap_buffer(radiance: np.ndarray, to_world: np.ndarray) -> np.ndarray:
     """The ENVMAP buffer of an (H, W, 3) radiance image (row 0 the top) and its 3×3 rotation."""
-    from .envmap_distribution import build
-
-    dist = build(radiance)
-    h, w = dist.height, dist.width
-    head = np.zeros(1, ENVMAP_DTYPE)
-    n_head = ENVMAP_DTYPE.itemsize // 4
-    offsets = np.cumsum([n_head, h * w * 3, h * w, h + 1])
-    head["width"], head["height"] = w, h
-    head["radiance"], head["pdf"], head["marginal"], head["conditional"] = offsets
-    head["rows"] = np.asarray(to_world, np.float64).reshape(9)
-    parts = [head.view(np.float32), radiance.reshape(-1), dist.pdf.reshape(-1), dist.marginal_cdf, dist.conditional_cdf.reshape(-1)]
-    return np.concatenate([np.asarray(p, np.float32) for p in parts])
+    buffer = envmap_empty(radiance.shape[0], radiance.shape[1])
+    envmap_views(buffer)[0][...] = radiance
+    return envmap_fill(buffer, to_world)
 
 
 def envmap_mean_radiance(buffer: np.ndarray) -> np.ndarray:
-    """∫ L dω / 4π of an ENVMAP buffer's radiance (rgb), the texels weighted by the solid angle they cover."""
-    head = buffer[: ENVMAP_DTYPE.itemsize // 4].view(ENVMAP_DTYPE)[0]
-    w, h, at = int(head["width"]), int(head["height"]), int(head["radiance"])
-    rad = buffer[at : at + w * h * 3].reshape(h, w, 3).astype(np.float64)
-    sin_theta = np.sin(np.pi * (np.arange(h) + 0.5) / h)
-    return (rad * sin_theta[:, None, None]).sum(axis=(0, 1)) * (2.0 * math.pi * math.pi / (w * h)) / (4.0 * math.pi)
+    """∫ L dω / 4π of an ENVMAP buffer's radiance (rgb), the texels weighted by the solid angle they cover
+    (summed in float64 a band of rows at a time: a float64 copy of the whole image was 24 bytes a texel)."""
+    rad = envmap_views(buffer)[0]
+    h, w = rad.shape[0], rad.shape[1]
+    step = max(1, (1 << 20) // w)
+    total = np.zeros(3, np.float64)
+    for y0 in range(0, h, step):
+        band = rad[y0 : y0 + step].astype(np.float64)
+        sin_theta = np.sin(np.pi * (np.arange(y0, y0 + band.shape[0]) + 0.5) / h)
+        total += (band * sin_theta[:, None, None]).sum(axis=(0, 1))
+    return total * (2.0 * math.pi * math.pi / (w * h)) / (4.0 * math.pi)
 
 
 def _lights(scene, triangles, tri_info, spheres, sphere_info, emissions, envmap, disks=None):

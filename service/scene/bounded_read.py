@@ -29,6 +29,107 @@ class Corrupt(ValueError):
     """The compressed stream does not decode, or ends early."""
 
 
+STEP = 1 << 20
+"""Bytes of output one decompression step makes at most: what an `Inflater` holds beyond what is read."""
+
+
+class Inflater:
+    """A compressed stream (``gzip`` or ``bzip2``) read a piece at a time, at most ``limit`` bytes in all.
+
+    `read` gives the next bytes; `finish` reads what is left (still bounded) and checks that the stream
+    ends with its end-of-stream marker. Nothing of the data's inflated size is held: a reader that
+    converts each piece (a volume grid's slabs, service/scene/volumefile.py) needs the grid once, not
+    the inflated bytes beside it. Raises `TooLarge` as soon as the output passes ``limit`` and `Corrupt`
+    when the stream is malformed or ends early. Bytes after the end of the stream are ignored."""
+
+    def __init__(self, data: bytes | memoryview, codec: str, limit: int):
+        if codec not in CODECS:
+            raise ValueError(f"unknown codec {codec!r} (one of {', '.join(CODECS)})")
+        self.codec, self.limit = codec, limit
+        self.produced = 0  # bytes inflated so far (read or buffered)
+        self._data, self._pos = data, 0
+        self._tail = b""  # input fed but not consumed (zlib's unconsumed_tail)
+        self._z = zlib.decompressobj(zlib.MAX_WBITS | 16) if codec == "gzip" else None
+        self._b = bz2.BZ2Decompressor() if codec == "bzip2" else None
+        self._buf = bytearray()
+        self._done = False  # no more output will come (end of stream, or of the input)
+        self.eof = False  # the end-of-stream marker was reached
+
+    def _room(self) -> int:
+        # One byte past the bound proves the bound is passed; never 0 (zlib reads 0 as unbounded).
+        return min(STEP, self.limit + 1 - self.produced)
+
+    def _take(self, piece: bytes) -> None:
+        self._buf += piece
+        self.produced += len(piece)
+        if self.produced > self.limit:
+            raise TooLarge(f"the {self.codec} data inflates to more than {self.limit} bytes")
+
+    def _next_input(self) -> bytes | None:
+        if self._pos >= len(self._data):
+            return None
+        chunk = bytes(self._data[self._pos : self._pos + CHUNK])
+        self._pos += CHUNK
+        return chunk
+
+    def _step(self) -> None:
+        """One decompression step: some output added to the buffer, or ``_done`` set."""
+        try:
+            if self._z is not None:
+                z = self._z
+                if z.eof:
+                    self._done = self.eof = True
+                    return
+                if not self._tail:
+                    chunk = self._next_input()
+                    if chunk is None:  # input all fed: output still held inside the decompressor, if any
+                        piece = z.decompress(b"", self._room())
+                        self._done, self.eof = not piece, z.eof
+                        self._take(piece)
+                        return
+                    self._tail = chunk
+                self._take(z.decompress(self._tail, self._room()))
+                self._tail = z.unconsumed_tail
+                self.eof = z.eof
+                return
+            b = self._b
+            assert b is not None
+            if b.eof:
+                self._done = self.eof = True
+                return
+            if b.needs_input:
+                chunk = self._next_input()
+                if chunk is None:
+                    self._done = True
+                    return
+                self._take(b.decompress(chunk, self._room()))
+            else:
+                self._take(b.decompress(b"", self._room()))
+            self.eof = b.eof
+        except (OSError, EOFError, zlib.error) as e:
+            raise Corrupt(f"the {self.codec} data does not decode ({e})") from None
+
+    def read(self, n: int) -> bytearray:
+        """The next ``n`` bytes of output (fewer only where the stream ends first)."""
+        while len(self._buf) < n and not self._done:
+            self._step()
+        if len(self._buf) <= n:  # all of it: handed over, not copied
+            piece, self._buf = self._buf, bytearray()
+            return piece
+        piece = self._buf[:n]
+        del self._buf[:n]
+        return piece
+
+    def finish(self) -> None:
+        """Inflate the rest (bounded by ``limit``, dropped) and check the stream ended properly."""
+        while not self._done:
+            self._step()
+            self._buf.clear()
+        self._buf.clear()
+        if not self.eof:
+            raise Corrupt(f"the {self.codec} data ends early (truncated)")
+
+
 def inflate(data: bytes, codec: str, limit: int) -> bytearray:
     """The decompressed ``data`` (``gzip`` or ``bzip2``), at most ``limit`` bytes.
 
@@ -36,47 +137,9 @@ def inflate(data: bytes, codec: str, limit: int) -> bytearray:
     when the stream is malformed or ends before its end-of-stream marker.
     Bytes after the end of the stream are ignored (as pynrrd does). The buffer it filled is
     returned as it is (a bytearray): a copy to ``bytes`` held the grid twice at its peak.
+    `Inflater` reads it a piece at a time instead.
     """
-    if codec not in CODECS:
-        raise ValueError(f"unknown codec {codec!r} (one of {', '.join(CODECS)})")
-    out = bytearray()
-
-    def room() -> int:
-        # One byte past the bound proves the bound is passed; never 0 (zlib reads 0 as unbounded).
-        return limit + 1 - len(out)
-
-    def take(piece: bytes) -> None:
-        out.extend(piece)
-        if len(out) > limit:
-            raise TooLarge(f"the {codec} data inflates to more than {limit} bytes")
-
-    try:
-        if codec == "gzip":
-            z = zlib.decompressobj(zlib.MAX_WBITS | 16)
-            for start in range(0, len(data), CHUNK):
-                tail = data[start : start + CHUNK]
-                while tail and not z.eof:
-                    take(z.decompress(tail, room()))
-                    tail = z.unconsumed_tail
-                if z.eof:
-                    break
-            while not z.eof:  # output still held inside the decompressor
-                piece = z.decompress(b"", room())
-                if not piece:
-                    break
-                take(piece)
-            done = z.eof
-        else:
-            b = bz2.BZ2Decompressor()
-            for start in range(0, len(data), CHUNK):
-                take(b.decompress(data[start : start + CHUNK], room()))
-                while not b.eof and not b.needs_input:
-                    take(b.decompress(b"", room()))
-                if b.eof:
-                    break
-            done = b.eof
-    except (OSError, EOFError, zlib.error) as e:
-        raise Corrupt(f"the {codec} data does not decode ({e})") from None
-    if not done:
-        raise Corrupt(f"the {codec} data ends early (truncated)")
+    reader = Inflater(data, codec, limit)
+    out = reader.read(limit + 1)
+    reader.finish()
     return out

@@ -24,12 +24,12 @@ import io
 import math
 import mmap
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import numpy as np
 from numpy.lib import format as npy_format
 
-from .bounded_read import Corrupt, TooLarge, inflate
+from .bounded_read import Corrupt, Inflater, TooLarge, inflate
 from .volume import Volume, check_voxel_count
 
 
@@ -100,8 +100,12 @@ def _nrrd_header(data: bytes) -> dict:
         raise VolumeFileError(f"cannot parse the NRRD header: {e}") from None
 
 
-def _read_nrrd(data: bytes, dims: tuple[int, int, int]) -> np.ndarray:
-    """The NRRD grid as [z, y, x], compressed data inflated no further than the grid's size."""
+def _read_nrrd(data: bytes, dims: tuple[int, int, int]) -> np.ndarray | Iterator[np.ndarray]:
+    """The NRRD grid as [z, y, x]; gzip or bzip2 data as an iterator of its slabs [k, y, x], inflated
+    one slab at a time (`Inflater`: never past the grid's size), so a reader converting each slab
+    holds no whole inflated grid (the float32 copy of a 512³ float32 grid was beside its inflated
+    bytes: 2x the grid). A byte skip of -1 (the data's last bytes) needs the whole inflated length:
+    such data is inflated whole, as before."""
     import nrrd
     from nrrd.reader import _determine_datatype
 
@@ -124,20 +128,43 @@ def _read_nrrd(data: bytes, dims: tuple[int, int, int]) -> np.ndarray:
             raise VolumeFileError("the NRRD byte skip or line skip is negative")
         for _ in range(line_skip):
             stream.readline()
-        try:
-            raw = inflate(stream.read(), encoding, expected + max(byte_skip, 0))
-        except (TooLarge, Corrupt) as e:
-            raise VolumeFileError(f"the NRRD data: {e}") from None
-        # The grid is a view of the inflated buffer, not a copy of it (a slice, a BytesIO and
-        # pynrrd's read each copied it: a 128 KB gzip of 512³ zeros held ~4 of 128 MiB).
-        offset = len(raw) - expected if byte_skip == -1 else byte_skip
-        if offset < 0 or len(raw) - offset < expected:
-            raise VolumeFileError(f"the NRRD data inflates to {len(raw)} bytes; sizes {dims} of {dtype} need {expected}")
-        return np.frombuffer(raw, dtype=dtype, count=math.prod(dims), offset=offset).reshape(dims[::-1])
+        compressed = memoryview(data)[stream.tell() :]  # (a view: the compressed bytes are not copied)
+        if byte_skip == -1:
+            try:
+                raw = inflate(compressed, encoding, expected)
+            except (TooLarge, Corrupt) as e:
+                raise VolumeFileError(f"the NRRD data: {e}") from None
+            if len(raw) < expected:
+                raise VolumeFileError(f"the NRRD data inflates to {len(raw)} bytes; sizes {dims} of {dtype} need {expected}")
+            return np.frombuffer(raw, dtype=dtype, count=math.prod(dims), offset=len(raw) - expected).reshape(dims[::-1])
+        if dtype.kind not in _REAL_KINDS:
+            raise VolumeFileError(f"the NRRD file has type {dtype}; a volume needs real numbers")
+        return _inflated_slabs(Inflater(compressed, encoding, expected + byte_skip), byte_skip, dims, dtype)
     try:
         return nrrd.read_data(header, stream, index_order="C")
     except Exception as e:
         raise VolumeFileError(f"cannot read the NRRD data: {e}") from None
+
+
+def _inflated_slabs(reader: Inflater, skip: int, dims: tuple[int, int, int], dtype: np.dtype) -> Iterator[np.ndarray]:
+    """The grid's slabs [k, y, x] of `FINITE_CHECK_VOXELS` or fewer voxels (whole z planes) from ``reader``
+    after ``skip`` bytes; the stream checked to its end after the last one."""
+    nx, ny, nz = dims
+    plane = nx * ny
+    rows = max(1, FINITE_CHECK_VOXELS // plane)
+    expected = math.prod(dims) * dtype.itemsize
+    try:
+        if skip and len(reader.read(skip)) < skip:
+            raise VolumeFileError(f"the NRRD data inflates to {reader.produced} bytes; sizes {dims} of {dtype} need {expected} after a byte skip of {skip}")
+        for z in range(0, nz, rows):
+            k = min(rows, nz - z)
+            piece = reader.read(k * plane * dtype.itemsize)
+            if len(piece) < k * plane * dtype.itemsize:
+                raise VolumeFileError(f"the NRRD data inflates to {reader.produced - skip} bytes; sizes {dims} of {dtype} need {expected}")
+            yield np.frombuffer(piece, dtype=dtype).reshape(k, ny, nx)
+        reader.finish()
+    except (TooLarge, Corrupt) as e:
+        raise VolumeFileError(f"the NRRD data: {e}") from None
 
 
 def grid_dims(data: bytes, volume: Volume) -> tuple[int, int, int]:
@@ -175,15 +202,16 @@ def load_grid(
     of a .npy, a mask of non-finite values) besides it. ``data`` may be a read-only mapping of the file
     (`memoryview` of an `mmap.mmap`, raw and .npy): each slab's pages are let go once it is converted, so
     the file's bytes never sit in memory beside the grid (they are read again from the file if touched)."""
-    grid = _stored_grid(data, volume, max_voxels)
-    out = into(grid.shape) if into is not None else np.empty(grid.shape, np.float32)
-    slab = max(1, FINITE_CHECK_VOXELS // max(1, grid.shape[1] * grid.shape[2]))
-    for z in range(0, grid.shape[0], slab):
-        part = out[z : z + slab]
-        part[...] = grid[z : z + slab]
-        if grid.dtype.kind == "f" and not np.all(np.isfinite(part)):
+    shape, slabs = _stored_slabs(data, volume, max_voxels)
+    out = into(shape) if into is not None else np.empty(shape, np.float32)
+    z = 0
+    for stored in slabs:
+        part = out[z : z + stored.shape[0]]
+        part[...] = stored
+        if stored.dtype.kind == "f" and not np.all(np.isfinite(part)):
             raise VolumeFileError("the grid holds NaN or infinite values")
-        _let_go(data, grid[z : z + slab])
+        _let_go(data, stored)
+        z += stored.shape[0]
     return out
 
 
@@ -209,20 +237,31 @@ def grid_problem(data: bytes, volume: Volume, max_voxels: int) -> str | None:
     but kept in its stored type, its values checked a slab at a time: the API never holds the float32 copy
     (a uint8 grid's is four times the grid) nor a mask of the whole grid."""
     try:
-        grid = _stored_grid(data, volume, max_voxels)
-        if grid.dtype.kind == "f":  # integers are always finite
-            flat = grid.reshape(-1)
-            for start in range(0, flat.size, FINITE_CHECK_VOXELS):
-                if not np.all(np.isfinite(flat[start : start + FINITE_CHECK_VOXELS])):
-                    raise VolumeFileError("the grid holds NaN or infinite values")
+        for stored in _stored_slabs(data, volume, max_voxels)[1]:
+            if stored.dtype.kind == "f" and not np.all(np.isfinite(stored)):  # integers are always finite
+                raise VolumeFileError("the grid holds NaN or infinite values")
     except VolumeFileError as e:
         return str(e)
     return None
 
 
-def _stored_grid(data: bytes, volume: Volume, max_voxels: int | None) -> np.ndarray:
+def _stored_slabs(data: bytes, volume: Volume, max_voxels: int | None) -> tuple[tuple[int, int, int], Iterator[np.ndarray]]:
+    """The grid's shape (nz, ny, nx) and its slabs [k, y, x] (whole z planes, `FINITE_CHECK_VOXELS` or
+    fewer voxels each) in the type it is stored in, checked as `_stored_grid` checks it: views of the
+    stored grid, or, for compressed NRRD data, each inflated when it is reached (so an error in the
+    data may come from the iterator)."""
+    grid = _stored_grid(data, volume, max_voxels)
+    if not isinstance(grid, np.ndarray):
+        nx, ny, nz = grid_dims(data, volume)
+        return (nz, ny, nx), grid
+    rows = max(1, FINITE_CHECK_VOXELS // max(1, grid.shape[1] * grid.shape[2]))
+    return grid.shape, (grid[z : z + rows] for z in range(0, grid.shape[0], rows))
+
+
+def _stored_grid(data: bytes, volume: Volume, max_voxels: int | None) -> np.ndarray | Iterator[np.ndarray]:
     """The grid [z, y, x] in the type it is stored in, its size and type checked: a view of ``data``
-    where it is stored as it is (raw, .npy, raw NRRD), not a copy."""
+    where it is stored as it is (raw, .npy, raw NRRD), not a copy; compressed NRRD data as an iterator
+    of its slabs (`_read_nrrd`)."""
     dims = grid_dims(data, volume)
     if max_voxels is not None:
         try:
@@ -250,6 +289,8 @@ def _stored_grid(data: bytes, volume: Volume, max_voxels: int | None) -> np.ndar
             raise VolumeFileError(f"cannot read the .npy array: {e}") from None
     else:
         grid = _read_nrrd(data, dims)
+        if not isinstance(grid, np.ndarray):
+            return grid  # (its type checked by _read_nrrd)
         if grid.dtype.kind not in _REAL_KINDS:
             raise VolumeFileError(f"the NRRD file has type {grid.dtype}; a volume needs real numbers")
         if grid.shape != (nz, ny, nx):
