@@ -177,3 +177,186 @@ def test_a_volume_grid_and_its_occupancy_peak_near_their_device_bytes(tmp_path):
     from service.scene.volumefile import FINITE_CHECK_VOXELS
 
     assert got["increment"] < got["device"] + 2 * FINITE_CHECK_VOXELS * 4, got  # (measured: 88 MiB; before: 184)
+
+
+def whole_image_envmap_distribution(image: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """pdf, marginal and conditional CDFs of an (H, W, 3) image computed whole-image in float64 (pbrt-v4 12.5.2)."""
+    lum = image.astype(np.float64) @ np.array([0.2126, 0.7152, 0.0722])
+    lum = np.where(np.isfinite(lum) & (lum > 0), lum, 0.0)
+    h, w = lum.shape
+    f = lum * np.sin(np.pi * (np.arange(h) + 0.5) / h)[:, None]
+    if not f.sum() > 0:
+        f = np.ones_like(f)
+    rows = f.sum(axis=1)
+    cond = np.concatenate([np.zeros((h, 1)), np.cumsum(f, axis=1)], axis=1)
+    cond = np.where(rows[:, None] > 0, cond / np.where(rows > 0, rows, 1)[:, None], np.arange(w + 1) / w)
+    return f * (w * h / f.sum()), np.concatenate([[0], np.cumsum(rows)]) / rows.sum(), cond
+
+
+@pytest.mark.parametrize("band", [1, 7, 64])
+def test_a_banded_envmap_distribution_equals_the_whole_image_one(band):
+    from worker.envmap_distribution import build
+
+    rng = np.random.default_rng(11)
+    for shape in [(1, 1), (5, 3), (33, 17), (16, 64)]:
+        img = (rng.random((*shape, 3)) * 4).astype(np.float32)
+        img[shape[0] // 2] = 0.0  # a black row: a uniform conditional CDF
+        for image in (img, np.zeros_like(img)):  # (black: uniform (u, v))
+            got, whole = build(image, band_texels=band), build(image, band_texels=1 << 30)
+            for name in ("pdf", "marginal_cdf", "conditional_cdf"):
+                np.testing.assert_array_equal(bits(getattr(got, name)), bits(getattr(whole, name)), err_msg=f"{shape} {name}")
+            pdf, marginal, cond = whole_image_envmap_distribution(image)
+            np.testing.assert_allclose(got.pdf, pdf, rtol=1e-6)
+            np.testing.assert_allclose(got.marginal_cdf, marginal, rtol=1e-6, atol=1e-7)
+            np.testing.assert_allclose(got.conditional_cdf, cond, rtol=1e-6, atol=1e-7)
+            assert got.marginal_cdf[-1] == 1.0 and np.all(got.conditional_cdf[:, -1] == 1.0)
+
+
+def test_an_envmap_decoded_into_its_buffer_equals_the_one_built_from_the_image(tmp_path):
+    import OpenImageIO as oiio
+
+    from service.scene import validate_scene
+    from service.scene.texturefile import load_texture
+    from worker.assets import AssetSource
+    from worker.scene_compile import envmap_buffer, environment_image
+
+    rng = np.random.default_rng(4)
+    px = (rng.random((24, 48, 3)) * 3).astype(np.float32)
+    out = oiio.ImageOutput.create(str(tmp_path / "sky.exr"))
+    out.open(str(tmp_path / "sky.exr"), oiio.ImageSpec(48, 24, 3, oiio.FLOAT))
+    out.write_image(px)
+    out.close()
+    scene = validate_scene(
+        {
+            "name": "sky",
+            "camera": {"eye": [0, 0, 3], "target": [0, 0, 0], "fov": 40},
+            "film": {"width": 16, "height": 16},
+            "integrator": {"type": "path", "spp": 1},
+            "materials": {"m": {"type": "diffuse", "reflectance": [0.5, 0.5, 0.5]}},
+            "shapes": [{"type": "sphere", "center": [0, 0, 0], "radius": 0.5, "material": "m"}],
+            "lights": [{"type": "environment", "file": "sky.exr", "scale": 1.5, "rotation": [{"rotate_y": 30}]}],
+        }
+    )
+    env = scene.environment()
+    got = environment_image(scene, AssetSource(base_dir=tmp_path), 1 << 20)
+    image = load_texture((tmp_path / "sky.exr").read_bytes(), "exr", "linear", clamp=False)
+    want = envmap_buffer(image * np.float32(env.scale), env.rotation_matrix())
+    np.testing.assert_array_equal(bits(got), bits(want))
+    assert got.ctypes.data % 128 == 0  # (the device buffer is made over it, not over a copy)
+
+
+ENVMAP_CHILD = """
+import sys, json
+from pathlib import Path
+from service.scene import validate_scene
+from worker.assets import AssetSource
+from worker.scene_compile import environment_image
+def peak():
+    return int([l for l in open("/proc/self/status") if l.startswith("VmHWM:")][0].split()[1]) * 1024
+folder = Path(sys.argv[1])
+scene = validate_scene(json.loads(sys.argv[2]))
+small = validate_scene({**json.loads(sys.argv[2]), "lights": [{"type": "environment", "file": "small.exr"}]})
+environment_image(small, AssetSource(base_dir=folder), 1 << 40)  # warm up: imports, OIIO
+base = peak()
+buf = environment_image(scene, AssetSource(base_dir=folder), 1 << 40)
+print(json.dumps({"increment": peak() - base, "device": buf.nbytes}))
+"""
+
+
+def test_an_envmap_peaks_near_its_device_bytes(tmp_path):
+    from bench.asset_memory import envmap_scene
+
+    envmap_scene(tmp_path, 8)
+    (tmp_path / "sky.exr").rename(tmp_path / "small.exr")
+    scene = envmap_scene(tmp_path, 1024)  # 2048 × 1024: a 40 MiB buffer
+    out = subprocess.run(
+        [sys.executable, "-c", ENVMAP_CHILD, str(tmp_path), __import__("json").dumps(scene)], capture_output=True, text=True, cwd=REPO, check=True
+    )
+    got = __import__("json").loads(out.stdout.split("\n")[-2])
+    # the buffer and one band's temporaries (the decode's band; float64 RGB, luminance, weights and CDF
+    # of a distribution band: ~56 bytes a texel); the whole-image scaled copy, float64 work and
+    # concatenation took 3.5x the buffer (at the limit: 4481 MiB for 1280)
+    from service.scene.texturefile import BAND_TEXELS
+    from worker.envmap_distribution import BAND_TEXELS as DIST_BAND
+
+    assert got["increment"] < got["device"] + 2 * BAND_TEXELS * 12 + DIST_BAND * 64, got  # (measured: 90 MiB; before: 139)
+
+
+def gzip_nrrd(grid: np.ndarray, codec: str = "gzip", skip: int = 0) -> bytes:
+    import bz2
+    import gzip
+
+    nz, ny, nx = grid.shape
+    head = f"NRRD0004\ntype: float\ndimension: 3\nsizes: {nx} {ny} {nz}\nendian: little\nencoding: {codec}\nbyte skip: {skip}\n\n"
+    body = b"\x07" * skip + grid.astype("<f4").tobytes()
+    return head.encode() + (gzip.compress(body, 1) if codec == "gzip" else bz2.compress(body))
+
+
+@pytest.mark.parametrize("codec", ["gzip", "bzip2"])
+def test_a_compressed_nrrd_grid_read_by_slabs_equals_the_grid(monkeypatch, codec):
+    import service.scene.volumefile as vf
+
+    rng = np.random.default_rng(8)
+    grid = rng.random((13, 5, 7)).astype(np.float32)
+    for slab_voxels, skip in ((1, 0), (70, 3), (1 << 22, 0)):  # slabs of one plane, two planes, the whole grid
+        monkeypatch.setattr(vf, "FINITE_CHECK_VOXELS", slab_voxels)
+        vol = Volume(format="nrrd", file="g.nrrd", bounds={"min": [-1, -1, -1], "max": [1, 1, 1]}, transfer={"points": [[0, 0, 0, 0, 0], [1, 1, 1, 1, 1]]}, step=0.05)
+        data = gzip_nrrd(grid, codec, skip)
+        np.testing.assert_array_equal(vf.load_grid(data, vol), grid)
+        assert vf.grid_problem(data, vol, 10**6) is None
+        bad = grid.copy()
+        bad[-1, -1, -1] = np.nan  # in the last slab
+        assert "NaN" in str(vf.grid_problem(gzip_nrrd(bad, codec, skip), vol, 10**6))
+        short = gzip_nrrd(grid[:-1], codec, skip).replace(b"sizes: 7 5 12", b"sizes: 7 5 13")
+        with pytest.raises(vf.VolumeFileError, match=f"need {13 * 5 * 7 * 4}"):
+            vf.load_grid(short, vol)
+
+
+def test_the_inflater_read_in_pieces_equals_the_whole_and_stops_at_its_bound():
+    import bz2
+    import gzip
+
+    from service.scene.bounded_read import Inflater, TooLarge, inflate
+
+    body = np.random.default_rng(1).integers(0, 4, 300_000, dtype=np.uint8).tobytes()
+    for packed, codec in ((gzip.compress(body), "gzip"), (bz2.compress(body), "bzip2")):
+        reader = Inflater(packed, codec, len(body))
+        pieces = [reader.read(n) for n in (1, 70_000, 3, 1 << 20)]
+        reader.finish()
+        assert b"".join(pieces) == body == inflate(packed, codec, len(body))
+        reader = Inflater(packed, codec, len(body) - 1)
+        with pytest.raises(TooLarge):
+            reader.read(10)
+            reader.finish()
+
+
+NRRD_CHILD = """
+import sys, json
+from pathlib import Path
+from service.scene.volume import Volume
+from worker.integrators.volume import load_volume_grid
+from worker.assets import AssetSource
+def peak():
+    return int([l for l in open("/proc/self/status") if l.startswith("VmHWM:")][0].split()[1]) * 1024
+vol = Volume.model_validate(json.loads(sys.argv[2]))
+assets = AssetSource(base_dir=Path(sys.argv[1]))
+base = peak()
+grid = load_volume_grid(vol, assets, 1 << 30)
+print(json.dumps({"increment": peak() - base, "device": grid.nbytes, "sum": float(grid.sum(dtype="f8"))}))
+"""
+
+
+def test_a_gzip_nrrd_grid_peaks_near_its_device_bytes(tmp_path):
+    from bench.asset_memory import nrrd_volume_scene
+
+    n = 256
+    vol = Volume.model_validate(nrrd_volume_scene(tmp_path, n)["volume"])  # 64 MiB of float32, half of it 0.5
+    out = subprocess.run(
+        [sys.executable, "-c", NRRD_CHILD, str(tmp_path), vol.model_dump_json()], capture_output=True, text=True, cwd=REPO, check=True
+    )
+    got = __import__("json").loads(out.stdout.split("\n")[-2])
+    assert got["sum"] == 0.5 * n**3 / 2
+    # the grid and a slab or two: the whole inflated grid beside it (and its growing copies) is gone
+    from service.scene.volumefile import FINITE_CHECK_VOXELS
+
+    assert got["increment"] < got["device"] + 4 * FINITE_CHECK_VOXELS * 4, got  # (measured: 99 MiB; before: 142)

@@ -1028,8 +1028,8 @@ def envmap_empty(height: int, width: int) -> np.ndarray:
     h, w = height, width
     offsets = np.cumsum([n_head, h * w * 3, h * w, h + 1])
     buffer = aligned_empty(int(offsets[-1]) + h * (w + 1), np.float32)  # (the device reads it in place)
+    buffer[:n_head] = 0  # (its padding too: field assignments leave that as it was)
     head = buffer[:n_head].view(ENVMAP_DTYPE)
-    head[...] = np.zeros(1, ENVMAP_DTYPE)
     head["width"], head["height"] = w, h
     head["radiance"], head["pdf"], head["marginal"], head["conditional"] = offsets
     return buffer

@@ -109,16 +109,29 @@ class Inflater:
         except (OSError, EOFError, zlib.error) as e:
             raise Corrupt(f"the {self.codec} data does not decode ({e})") from None
 
+    def readinto(self, out) -> int:
+        """Fill ``out`` (a writable buffer: a numpy slab) with the next bytes; how many (fewer only where
+        the stream ends first). The decompressor steps only when its output is used up, so what it
+        holds stays under `STEP`: nothing of the slab's size is made beside ``out``."""
+        view = memoryview(out).cast("B")
+        got = 0
+        while got < len(view):
+            if not self._buf:
+                if self._done:
+                    break
+                self._step()
+                continue
+            k = min(len(self._buf), len(view) - got)
+            view[got : got + k] = self._buf[:k]
+            del self._buf[:k]
+            got += k
+        return got
+
     def read(self, n: int) -> bytearray:
         """The next ``n`` bytes of output (fewer only where the stream ends first)."""
-        while len(self._buf) < n and not self._done:
-            self._step()
-        if len(self._buf) <= n:  # all of it: handed over, not copied
-            piece, self._buf = self._buf, bytearray()
-            return piece
-        piece = self._buf[:n]
-        del self._buf[:n]
-        return piece
+        out = bytearray(n)
+        del out[self.readinto(out) :]
+        return out
 
     def finish(self) -> None:
         """Inflate the rest (bounded by ``limit``, dropped) and check the stream ended properly."""
@@ -140,6 +153,10 @@ def inflate(data: bytes, codec: str, limit: int) -> bytearray:
     `Inflater` reads it a piece at a time instead.
     """
     reader = Inflater(data, codec, limit)
-    out = reader.read(limit + 1)
+    out = bytearray()
+    while not reader._done:  # (grown as it comes: a bomb's bound is never allocated up front)
+        reader._step()
+        out += reader._buf
+        reader._buf.clear()
     reader.finish()
     return out

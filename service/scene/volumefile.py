@@ -154,14 +154,20 @@ def _inflated_slabs(reader: Inflater, skip: int, dims: tuple[int, int, int], dty
     rows = max(1, FINITE_CHECK_VOXELS // plane)
     expected = math.prod(dims) * dtype.itemsize
     try:
-        if skip and len(reader.read(skip)) < skip:
-            raise VolumeFileError(f"the NRRD data inflates to {reader.produced} bytes; sizes {dims} of {dtype} need {expected} after a byte skip of {skip}")
+        scratch, left = bytearray(min(skip, 1 << 20)), skip  # (in pieces: the header's byte skip is untrusted)
+        while left:
+            n = min(left, len(scratch))
+            if reader.readinto(memoryview(scratch)[:n]) < n:
+                raise VolumeFileError(f"the NRRD data inflates to {reader.produced} bytes; sizes {dims} of {dtype} need {expected} after a byte skip of {skip}")
+            left -= n
+        del scratch
         for z in range(0, nz, rows):
             k = min(rows, nz - z)
-            piece = reader.read(k * plane * dtype.itemsize)
-            if len(piece) < k * plane * dtype.itemsize:
+            slab = np.empty((k, ny, nx), dtype)
+            if reader.readinto(slab.reshape(-1).view(np.uint8)) < slab.nbytes:
                 raise VolumeFileError(f"the NRRD data inflates to {reader.produced - skip} bytes; sizes {dims} of {dtype} need {expected}")
-            yield np.frombuffer(piece, dtype=dtype).reshape(k, ny, nx)
+            yield slab
+            del slab
         reader.finish()
     except (TooLarge, Corrupt) as e:
         raise VolumeFileError(f"the NRRD data: {e}") from None
