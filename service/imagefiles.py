@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +42,25 @@ def write_image(path: str | os.PathLike, spec, pixels: np.ndarray) -> None:
         if out is None or not out.open(str(tmp), spec):
             raise _write_error(path, (out.geterror() if out is not None else "") or oiio.geterror())
         ok = out.write_image(pixels)
+        reason = out.geterror()  # (close() clears it: read first)
+        out.close()
+        if not ok:
+            raise _write_error(path, reason or oiio.geterror())
+
+
+def write_image_bands(path: str | os.PathLike, spec, bands: Iterable[tuple[int, np.ndarray]]) -> None:
+    """Write an image with the OpenImageIO ImageSpec `spec` (scanlines), atomically, from its bands of
+    rows: (first row, counted from the top of the data window; (rows, width, channels) pixels), in order."""
+    import OpenImageIO as oiio
+
+    path = Path(path)
+    with atomic_path(path, suffix=path.suffix) as tmp:
+        out = oiio.ImageOutput.create(str(tmp))
+        if out is None or not out.open(str(tmp), spec):
+            raise _write_error(path, (out.geterror() if out is not None else "") or oiio.geterror())
+        ok = True
+        for y, pixels in bands:
+            ok = ok and out.write_scanlines(spec.y + y, spec.y + y + pixels.shape[0], spec.z, pixels)
         reason = out.geterror()  # (close() clears it: read first)
         out.close()
         if not ok:

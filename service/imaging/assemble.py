@@ -92,22 +92,36 @@ class FilmAccumulator:
         )
 
     def image(self) -> Image:
+        """The frame: its sums divided out a band of rows at a time (`BAND_PIXELS`) into the float32
+        arrays it returns, so the float64 work (the rgba and AOV quotients: ~90 bytes a pixel of a
+        whole frame beside the sums, at max_pixels ~6 GiB) exists for one band only; each pixel's
+        value is what the whole-frame division gave."""
+        h, w = self.h, self.w
+        rgba = np.empty((h, w, 4), np.float32)
+        depth = np.empty((h, w), np.float32)
+        normal = np.empty((h, w, 3), np.float32)
+        albedo = np.empty((h, w, 3), np.float32)
         ok = self.sum_w > 0.0
-        rgba = np.divide(self.sum_wl, self.sum_w[..., None], out=np.zeros_like(self.sum_wl), where=ok[..., None])
-        if self.light_sum is not None:
-            rgba[..., :3] += self.light_sum
-        rgba = rgba.astype(np.float32)
-        n = self.aov_count > 0
-        aov = np.divide(self.aov_sum, self.aov_count[..., None], out=np.zeros_like(self.aov_sum), where=n[..., None])
-        aov = aov.astype(np.float32)
-        normal = aov[..., 1:4]
-        length = np.linalg.norm(normal, axis=-1, keepdims=True)
-        normal = np.where(length > 1e-8, normal / np.maximum(length, 1e-8), 0.0).astype(np.float32)
+        step = max(1, BAND_PIXELS // max(1, w))
+        for y0 in range(0, h, step):
+            rows = slice(y0, y0 + step)
+            sum_wl, band_ok = self.sum_wl[rows], ok[rows]
+            c = np.divide(sum_wl, self.sum_w[rows][..., None], out=np.zeros_like(sum_wl), where=band_ok[..., None])
+            if self.light_sum is not None:
+                c[..., :3] += self.light_sum[rows]
+            rgba[rows] = c
+            aov_sum, count = self.aov_sum[rows], self.aov_count[rows]
+            aov = np.divide(aov_sum, count[..., None], out=np.zeros_like(aov_sum), where=(count > 0)[..., None]).astype(np.float32)
+            n = aov[..., 1:4]
+            length = np.linalg.norm(n, axis=-1, keepdims=True)
+            normal[rows] = np.where(length > 1e-8, n / np.maximum(length, 1e-8), 0.0)
+            depth[rows] = aov[..., 0]
+            albedo[rows] = aov[..., 4:7]
         return Image(
             rgba=rgba,
-            depth=aov[..., 0].copy(),
+            depth=depth,
             normal=normal,
-            albedo=aov[..., 4:7].copy(),
+            albedo=albedo,
             x0=self.x0,
             y0=self.y0,
             full_width=self.film.width,
@@ -115,3 +129,7 @@ class FilmAccumulator:
             coverage=ok,
             spp=self.aov_count.astype(np.float32),
         )
+
+
+BAND_PIXELS = 1 << 18
+"""Pixels `FilmAccumulator.image` divides out at once (their float64 temporaries: ~200 bytes a pixel)."""

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..imagefiles import write_image
+from ..imagefiles import write_image_bands
 from ..scene.spectra import D65_WHITE, SRGB_PRIMARIES
 from .assemble import Image
 
@@ -108,7 +108,6 @@ def write_exr(
     if spp is not None:
         channels += ("spp",)
         layers.append(spp[..., None])
-    px = np.concatenate(layers, axis=-1).astype(np.float32)
     spec = oiio.ImageSpec(w, h, len(channels), oiio.FLOAT)
     spec.channelnames = channels
     if half:
@@ -129,7 +128,14 @@ def write_exr(
             spec.attribute(key, int(value))
         else:
             spec.attribute(key, value)
-    write_image(path, spec, px)
+    # The channels are interleaved a band of scanlines at a time (whole zip blocks of 16 lines): the
+    # interleaved whole frame (and an astype copy of it) was 2 x 60 bytes a pixel, 7.5 GiB at max_pixels.
+    step = max(16, (BAND_PIXELS // max(1, w)) // 16 * 16)
+    write_image_bands(path, spec, ((y, np.concatenate([a[y : y + step] for a in layers], axis=-1, dtype=np.float32)) for y in range(0, h, step)))
+
+
+BAND_PIXELS = 1 << 18
+"""Pixels of the EXR `write_exr` interleaves at once."""
 
 
 def read_exr(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:
