@@ -35,7 +35,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 MIB = 2**20
-CASES = ("texture", "volume", "envmap", "nrrd")
+CASES = ("texture", "volume", "envmap", "nrrd", "frame")
 
 
 def _status_kib(field: str) -> int:
@@ -129,8 +129,39 @@ def nrrd_volume_scene(folder: Path, side: int) -> dict:
     return scene
 
 
+def frame_child(folder: Path, side: int) -> dict:
+    """The API's part of a side × side frame (no filter margin: tiles of 256): every tile's sums added to
+    the accumulator, the frame divided out, its EXR (every AOV, spp, half colour) written and its PNG
+    preview made. "Device" bytes here: the arrays that must exist, the float64 sums (104 bytes a pixel)
+    and the float32 image (49)."""
+    from service.imaging.assemble import FilmAccumulator
+    from service.imaging.exr import write_frame
+    from service.imaging.preview import png_bytes
+    from service.protocol.tile_result import TileResult
+    from service.scene import validate_scene
+    from service.scene.tiles import tile_grid
+
+    data = texture_scene(folder, 4)
+    data["film"] = {"width": side, "height": side, "tile_size": 256, "half": True, "filter": {"type": "box"}}
+    data["integrator"] = {"type": "path", "spp": 64, "max_depth": 2, "noise_threshold": 0.05}
+    scene = validate_scene(data)
+    base = _status_kib("VmRSS") * 1024
+    acc = FilmAccumulator(scene.film)
+    for tile in tile_grid(scene.film):
+        th, tw = tile.height, tile.width
+        f32 = np.float32
+        acc.add(TileResult(tile, tile, np.full((th, tw, 4), 2, f32), np.ones((th, tw), f32), np.full((th, tw, 7), 0.5, f32), np.full((th, tw), 4, f32)))
+    image = acc.image()
+    write_frame(folder / "frame.exr", image, scene, 1.0, "bench")
+    png = png_bytes(image)
+    assert len(png) > 0
+    return {"base": base, "peak": _status_kib("VmHWM") * 1024, "device_bytes": side * side * (104 + 49)}
+
+
 def child(case: str, folder: Path, side: int) -> dict:
     """One case in this (fresh) process: its RSS figures."""
+    if case == "frame":
+        return frame_child(folder, side)
     from service.scene import validate_scene
     from service.scene.tiles import tile_grid
     from worker.assets import AssetSource
@@ -218,6 +249,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--volume-side", type=int, default=512)
     ap.add_argument("--envmap-side", type=int, default=5792, help="the envmap's height (width 2x: 64 Mi texels)")
     ap.add_argument("--nrrd-side", type=int, default=512)
+    ap.add_argument("--frame-side", type=int, default=4096, help="the frame's width and height (max_pixels: 8192)")
     ap.add_argument("--farm-volume-side", type=int, default=400)
     ap.add_argument("--skip-farm", action="store_true")
     ap.add_argument("--rounds", type=int, default=1)
@@ -235,7 +267,7 @@ def main(argv: list[str] | None = None) -> None:
         runs["farm volume"] = []
     for _ in range(args.rounds):
         for case in cases:
-            sides = {"texture": args.texture_side, "volume": args.volume_side, "envmap": args.envmap_side, "nrrd": args.nrrd_side}
+            sides = {"texture": args.texture_side, "volume": args.volume_side, "envmap": args.envmap_side, "nrrd": args.nrrd_side, "frame": args.frame_side}
             runs[case].append(run_case(case, sides[case]))
         if "farm volume" in runs:
             runs["farm volume"].append(farm_volume(args.farm_volume_side))
