@@ -150,7 +150,11 @@ def frame_child(folder: Path, side: int) -> dict:
     for tile in tile_grid(scene.film):
         th, tw = tile.height, tile.width
         f32 = np.float32
-        acc.add(TileResult(tile, tile, np.full((th, tw, 4), 2, f32), np.ones((th, tw), f32), np.full((th, tw, 7), 0.5, f32), np.full((th, tw), 4, f32)))
+        acc.add(
+            TileResult(
+                tile, tile, np.full((th, tw, 4), 2, f32), np.ones((th, tw), f32), np.full((th, tw, 7), 0.5, f32), np.full((th, tw), 4, f32)
+            )
+        )
     image = acc.image()
     write_frame(folder / "frame.exr", image, scene, 1.0, "bench")
     png = png_bytes(image)
@@ -267,7 +271,13 @@ def main(argv: list[str] | None = None) -> None:
         runs["farm volume"] = []
     for _ in range(args.rounds):
         for case in cases:
-            sides = {"texture": args.texture_side, "volume": args.volume_side, "envmap": args.envmap_side, "nrrd": args.nrrd_side, "frame": args.frame_side}
+            sides = {
+                "texture": args.texture_side,
+                "volume": args.volume_side,
+                "envmap": args.envmap_side,
+                "nrrd": args.nrrd_side,
+                "frame": args.frame_side,
+            }
             runs[case].append(run_case(case, sides[case]))
         if "farm volume" in runs:
             runs["farm volume"].append(farm_volume(args.farm_volume_side))

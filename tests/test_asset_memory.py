@@ -218,7 +218,7 @@ def test_an_envmap_decoded_into_its_buffer_equals_the_one_built_from_the_image(t
     from service.scene import validate_scene
     from service.scene.texturefile import load_texture
     from worker.assets import AssetSource
-    from worker.scene_compile import envmap_buffer, environment_image
+    from worker.scene_compile import environment_image, envmap_buffer
 
     rng = np.random.default_rng(4)
     px = (rng.random((24, 48, 3)) * 3).astype(np.float32)
@@ -270,7 +270,11 @@ def test_an_envmap_peaks_near_its_device_bytes(tmp_path):
     (tmp_path / "sky.exr").rename(tmp_path / "small.exr")
     scene = envmap_scene(tmp_path, 1024)  # 2048 × 1024: a 40 MiB buffer
     out = subprocess.run(
-        [sys.executable, "-c", ENVMAP_CHILD, str(tmp_path), __import__("json").dumps(scene)], capture_output=True, text=True, cwd=REPO, check=True
+        [sys.executable, "-c", ENVMAP_CHILD, str(tmp_path), __import__("json").dumps(scene)],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        check=True,
     )
     got = __import__("json").loads(out.stdout.split("\n")[-2])
     # the buffer and one band's temporaries (the decode's band; float64 RGB, luminance, weights and CDF
@@ -300,7 +304,13 @@ def test_a_compressed_nrrd_grid_read_by_slabs_equals_the_grid(monkeypatch, codec
     grid = rng.random((13, 5, 7)).astype(np.float32)
     for slab_voxels, skip in ((1, 0), (70, 3), (1 << 22, 0)):  # slabs of one plane, two planes, the whole grid
         monkeypatch.setattr(vf, "FINITE_CHECK_VOXELS", slab_voxels)
-        vol = Volume(format="nrrd", file="g.nrrd", bounds={"min": [-1, -1, -1], "max": [1, 1, 1]}, transfer={"points": [[0, 0, 0, 0, 0], [1, 1, 1, 1, 1]]}, step=0.05)
+        vol = Volume(
+            format="nrrd",
+            file="g.nrrd",
+            bounds={"min": [-1, -1, -1], "max": [1, 1, 1]},
+            transfer={"points": [[0, 0, 0, 0, 0], [1, 1, 1, 1, 1]]},
+            step=0.05,
+        )
         data = gzip_nrrd(grid, codec, skip)
         np.testing.assert_array_equal(vf.load_grid(data, vol), grid)
         assert vf.grid_problem(data, vol, 10**6) is None

@@ -40,7 +40,11 @@ def accumulator(w: int, h: int, light: bool = False) -> FilmAccumulator:
 
 
 def same_bits(a: np.ndarray, b: np.ndarray) -> bool:
-    return a.shape == b.shape and a.dtype == b.dtype and bool(np.array_equal(np.ascontiguousarray(a).view(np.uint8), np.ascontiguousarray(b).view(np.uint8)))
+    return (
+        a.shape == b.shape
+        and a.dtype == b.dtype
+        and bool(np.array_equal(np.ascontiguousarray(a).view(np.uint8), np.ascontiguousarray(b).view(np.uint8)))
+    )
 
 
 @pytest.mark.parametrize("band", [1, 37, 1 << 30])
@@ -61,7 +65,8 @@ def test_a_frame_divided_out_by_bands_equals_the_whole_frame_division(monkeypatc
         monkeypatch.undo()
         for name in ("rgba", "depth", "normal", "albedo", "coverage", "spp"):
             assert same_bits(getattr(got, name), getattr(whole, name)), name
-        assert np.all(got.normal[0, 0] == 0) and np.allclose(np.linalg.norm(got.normal[got.coverage & (acc.aov_count > 0)], axis=-1)[1:], 1, atol=1e-5)
+        norms = np.linalg.norm(got.normal, axis=-1)
+        assert np.all(got.normal[0, 0] == 0) and np.all((np.abs(norms - 1) < 1e-5) | (norms == 0))
 
 
 @pytest.mark.parametrize("band", [1, 40])

@@ -18,7 +18,8 @@ never divides by zero; a row of zero weight gets a uniform conditional CDF (it i
 never chosen by the marginal).
 
 The arrays are float32 for the device (kernels/lights/envmap.cl), built in
-float64 a band of rows at a time (`fill`, straight into the device buffer's views) and normalised so that every CDF starts at 0 and ends at exactly 1:
+float64 a band of rows at a time (`fill`, straight into the device buffer's views) and
+normalised so that every CDF starts at 0 and ends at exactly 1:
 ``marginal_cdf`` (H + 1), ``conditional_cdf`` (H, W + 1) and ``pdf`` (H, W),
 the density p(u, v) of each texel. The image's row 0 is v = 0, the top (+Y, θ = 0:
 the mapping of envmap.cl, Mitsuba 3's envmap convention).

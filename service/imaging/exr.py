@@ -131,7 +131,9 @@ def write_exr(
     # The channels are interleaved a band of scanlines at a time (whole zip blocks of 16 lines): the
     # interleaved whole frame (and an astype copy of it) was 2 x 60 bytes a pixel, 7.5 GiB at max_pixels.
     step = max(16, (BAND_PIXELS // max(1, w)) // 16 * 16)
-    write_image_bands(path, spec, ((y, np.concatenate([a[y : y + step] for a in layers], axis=-1, dtype=np.float32)) for y in range(0, h, step)))
+    write_image_bands(
+        path, spec, ((y, np.concatenate([a[y : y + step] for a in layers], axis=-1, dtype=np.float32)) for y in range(0, h, step))
+    )
 
 
 BAND_PIXELS = 1 << 18

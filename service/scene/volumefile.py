@@ -158,7 +158,9 @@ def _inflated_slabs(reader: Inflater, skip: int, dims: tuple[int, int, int], dty
         while left:
             n = min(left, len(scratch))
             if reader.readinto(memoryview(scratch)[:n]) < n:
-                raise VolumeFileError(f"the NRRD data inflates to {reader.produced} bytes; sizes {dims} of {dtype} need {expected} after a byte skip of {skip}")
+                raise VolumeFileError(
+                    f"the NRRD data inflates to {reader.produced} bytes; sizes {dims} of {dtype} need {expected} after a byte skip {skip}"
+                )
             left -= n
         del scratch
         for z in range(0, nz, rows):
@@ -294,9 +296,10 @@ def _stored_grid(data: bytes, volume: Volume, max_voxels: int | None) -> np.ndar
         except Exception as e:
             raise VolumeFileError(f"cannot read the .npy array: {e}") from None
     else:
-        grid = _read_nrrd(data, dims)
-        if not isinstance(grid, np.ndarray):
-            return grid  # (its type checked by _read_nrrd)
+        read = _read_nrrd(data, dims)
+        if not isinstance(read, np.ndarray):
+            return read  # (its type checked by _read_nrrd)
+        grid = read
         if grid.dtype.kind not in _REAL_KINDS:
             raise VolumeFileError(f"the NRRD file has type {grid.dtype}; a volume needs real numbers")
         if grid.shape != (nz, ny, nx):
