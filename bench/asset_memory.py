@@ -1,7 +1,7 @@
-"""Peak resident memory of a worker preparing the largest texture and the largest volume grid
-the limits allow, against the device buffers they need.
+"""Peak resident memory of a worker preparing the largest texture, environment map and volume grid
+the limits allow, against the device buffers they need (and of the API assembling the largest frame).
 
-``python -m bench.asset_memory [--texture-side 8192] [--volume-side 512] [--rounds 1]`` runs each
+``python -m bench.asset_memory [--texture-side 8192] [--volume-side 512] [--only CASE] [--rounds 1]`` runs each
 case in a fresh process (cases interleaved per round) and prints per case the RSS before the
 preparation (imports, the OpenCL device), the peak RSS (the kernel's VmHWM: exact, not sampled),
 the bytes of the asset's device buffers and the peak's increment over them:
@@ -16,6 +16,14 @@ the bytes of the asset's device buffers and the peak's increment over them:
   API's max_upload_bytes): a worker of a local farm (private Redis, the API) renders a job over
   that grid uploaded as an asset (streamed into its asset cache, mapped from there); its peak
   (VmHWM) and its RSS before the job, read from /proc.
+
+* ``envmap``: a path scene lit by an 11584 × 5792 half-float EXR environment map (max_texture_texels;
+  ``--envmap-side`` its height), prepared and one tile rendered; device bytes: the ENVMAP buffer
+  (radiance, pdf, CDFs);
+* ``nrrd``: the volume case over a 512³ float32 gzip NRRD grid (``--nrrd-side``);
+* ``frame``: the API's part of a 4096² frame (``--frame-side``; 8192² is max_pixels): every tile's
+  sums accumulated, the frame divided out, its EXR (every AOV, spp, half colour) written and its PNG
+  preview made; "device" bytes: the arrays that must exist (float64 sums, float32 image).
 
 The figures are in docs/benchmarks.md ("Memory").
 """

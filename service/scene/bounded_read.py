@@ -1,7 +1,8 @@
 """Inflating compressed asset data in bounded steps: a decompression bomb stops at its bound.
 
 A 1 MB gzip stream can inflate to gigabytes. Every compressed input the farm
-accepts (today: gzip and bzip2 NRRD data) is inflated here, a chunk at a time,
+accepts (today: gzip and bzip2 NRRD data) is inflated here, a chunk at a time (`Inflater`: a
+piece at a time, for a reader that converts each piece),
 and never past ``limit`` bytes: the size its header promises, ``prod(sizes) ×
 itemsize`` for a grid. A stream that would inflate to more raises `TooLarge`
 after at most ``limit + 1`` bytes were produced, so a bomb costs its bound in
