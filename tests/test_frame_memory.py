@@ -97,3 +97,20 @@ def test_an_exr_written_by_bands_reads_back_as_the_whole_frame(monkeypatch, tmp_
     for name in want:
         assert same_bits(got[name], want[name]), name
     assert same_bits(got["Z"].reshape(37, 21), image.depth)
+
+
+def test_the_api_assembling_a_frame_peaks_near_its_sums_and_image(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    from farm_fixtures import REPO
+
+    cmd = [sys.executable, "-m", "bench.asset_memory", "--child", "frame", "--folder", str(tmp_path), "--side", "1536"]
+    out = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, check=True)
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    grew = got["peak"] - got["base"]
+    # the float64 sums and the float32 image (153 bytes a pixel: 344 MiB), the EXR and PNG a band at a
+    # time, OpenImageIO's import and the tiles' results: measured 1.25x; the whole-frame quotients,
+    # preview temporaries and interleaved EXR took 1.72x (and 1.64x at 4096²)
+    assert grew < 1.45 * got["device_bytes"], got
