@@ -125,7 +125,10 @@ def store_sums(storage: Storage, job_id: str, scene: Scene, first_sample: int, s
         acc.add(TileResult.read_exr(path))
     film = scene.film
     tmp = target.with_name(f".{target.name}.{secrets.token_hex(6)}")
-    write_atomic(tmp, acc.as_result((0, spp)).to_exr_bytes(film.width, film.height))
+    sums = acc.as_result((0, spp))
+    del acc  # the float64 sums (104 bytes a pixel) go before the file's pixels and bytes are made
+    write_atomic(tmp, sums.to_exr_bytes(film.width, film.height))
+    del sums
     try:
         os.link(tmp, target)
     except FileExistsError:
