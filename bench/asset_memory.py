@@ -43,7 +43,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 MIB = 2**20
-CASES = ("texture", "volume", "envmap", "nrrd", "frame")
+CASES = ("texture", "volume", "envmap", "nrrd", "frame", "mesh")
 
 
 def _status_kib(field: str) -> int:
@@ -137,6 +137,39 @@ def nrrd_volume_scene(folder: Path, side: int) -> dict:
     return scene
 
 
+def mesh_scene(folder: Path, triangles: int) -> dict:
+    """A binary PLY height field of about ``triangles`` triangles (a grid of quads, two each), in view."""
+    s = max(1, int((triangles / 2) ** 0.5))
+    u = np.linspace(-1.0, 1.0, s + 1, dtype=np.float32)
+    x, y = np.meshgrid(u, u)
+    verts = np.stack([x, y, 0.05 * np.sin(7 * x) * np.cos(5 * y)], axis=-1).reshape(-1, 3).astype("<f4")
+    del x, y
+    i = np.arange(s, dtype=np.int32)
+    a = (i[:, None] * (s + 1) + i[None, :]).reshape(-1)
+    faces = np.empty(2 * s * s, np.dtype([("n", "u1"), ("v", "<i4", (3,))]))
+    faces["n"] = 3
+    faces["v"][0::2] = np.stack([a, a + 1, a + s + 2], axis=-1)
+    faces["v"][1::2] = np.stack([a, a + s + 2, a + s + 1], axis=-1)
+    del a
+    head = (
+        f"ply\nformat binary_little_endian 1.0\nelement vertex {len(verts)}\nproperty float x\nproperty float y\n"
+        f"property float z\nelement face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
+    )
+    with open(folder / "big.ply", "wb") as f:
+        f.write(head.encode())
+        f.write(verts.tobytes())
+        f.write(faces.tobytes())
+    return {
+        "name": "big-mesh",
+        "camera": {"eye": [0, 0, 3], "target": [0, 0, 0], "fov": 40},
+        "film": {"width": 16, "height": 16, "tile_size": 16},
+        "integrator": {"type": "path", "spp": 1, "max_depth": 2},
+        "materials": {"grey": {"type": "diffuse", "reflectance": [0.5, 0.5, 0.5]}},
+        "shapes": [{"type": "mesh", "file": "big.ply", "material": "grey"}],
+        "lights": [{"type": "environment", "radiance": [1, 1, 1]}],
+    }
+
+
 def frame_child(folder: Path, side: int) -> dict:
     """The API's part of a side × side frame (no filter margin: tiles of 256): every tile's sums added to
     the accumulator, the frame divided out, its EXR (every AOV, spp, half colour) written and its PNG
@@ -180,7 +213,7 @@ def child(case: str, folder: Path, side: int) -> dict:
     from worker.device import default_device
     from worker.render import SceneRenderer
 
-    make = {"texture": texture_scene, "volume": volume_scene, "envmap": envmap_scene, "nrrd": nrrd_volume_scene}[case]
+    make = {"texture": texture_scene, "volume": volume_scene, "envmap": envmap_scene, "nrrd": nrrd_volume_scene, "mesh": mesh_scene}[case]
     data = make(folder, side)
     scene = validate_scene(data)
     device = default_device()
@@ -192,6 +225,8 @@ def child(case: str, folder: Path, side: int) -> dict:
         device_bytes = textures.texels.nbytes + textures.levels.nbytes
     elif case == "envmap":
         device_bytes = renderer.compiled.envmap.nbytes
+    elif case == "mesh":
+        device_bytes = renderer.device_bytes()
     else:
         integ = renderer.integrator
         device_bytes = int(integ.grid_buf.size) + int(integ.occ_buf.size)
@@ -261,6 +296,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--volume-side", type=int, default=512)
     ap.add_argument("--envmap-side", type=int, default=5792, help="the envmap's height (width 2x: 64 Mi texels)")
     ap.add_argument("--nrrd-side", type=int, default=512)
+    ap.add_argument("--mesh-triangles", type=int, default=20_000_000, help="the PLY mesh's triangles (max_triangles)")
     ap.add_argument("--frame-side", type=int, default=4096, help="the frame's width and height (max_pixels: 8192)")
     ap.add_argument("--farm-volume-side", type=int, default=400)
     ap.add_argument("--skip-farm", action="store_true")
@@ -285,6 +321,7 @@ def main(argv: list[str] | None = None) -> None:
                 "envmap": args.envmap_side,
                 "nrrd": args.nrrd_side,
                 "frame": args.frame_side,
+                "mesh": args.mesh_triangles,
             }
             runs[case].append(run_case(case, sides[case]))
         if "farm volume" in runs:
