@@ -1,7 +1,7 @@
-"""Peak resident memory of a worker preparing the largest texture and the largest volume grid
-the limits allow, against the device buffers they need.
+"""Peak resident memory of a worker preparing the largest texture, environment map and volume grid
+the limits allow, against the device buffers they need (and of the API assembling the largest frame).
 
-``python -m bench.asset_memory [--texture-side 8192] [--volume-side 512] [--rounds 1]`` runs each
+``python -m bench.asset_memory [--texture-side 8192] [--volume-side 512] [--only CASE] [--rounds 1]`` runs each
 case in a fresh process (cases interleaved per round) and prints per case the RSS before the
 preparation (imports, the OpenCL device), the peak RSS (the kernel's VmHWM: exact, not sampled),
 the bytes of the asset's device buffers and the peak's increment over them:
@@ -16,6 +16,14 @@ the bytes of the asset's device buffers and the peak's increment over them:
   API's max_upload_bytes): a worker of a local farm (private Redis, the API) renders a job over
   that grid uploaded as an asset (streamed into its asset cache, mapped from there); its peak
   (VmHWM) and its RSS before the job, read from /proc.
+
+* ``envmap``: a path scene lit by an 11584 × 5792 half-float EXR environment map (max_texture_texels;
+  ``--envmap-side`` its height), prepared and one tile rendered; device bytes: the ENVMAP buffer
+  (radiance, pdf, CDFs);
+* ``nrrd``: the volume case over a 512³ float32 gzip NRRD grid (``--nrrd-side``);
+* ``frame``: the API's part of a 4096² frame (``--frame-side``; 8192² is max_pixels): every tile's
+  sums accumulated, the frame divided out, its EXR (every AOV, spp, half colour) written and its PNG
+  preview made; "device" bytes: the arrays that must exist (float64 sums, float32 image).
 
 The figures are in docs/benchmarks.md ("Memory").
 """
@@ -35,7 +43,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 MIB = 2**20
-CASES = ("texture", "volume")
+CASES = ("texture", "volume", "envmap", "nrrd", "frame", "mesh")
 
 
 def _status_kib(field: str) -> int:
@@ -92,15 +100,121 @@ def volume_scene(folder: Path, side: int) -> dict:
     }
 
 
+def envmap_scene(folder: Path, side: int) -> dict:
+    """An equirectangular EXR envmap of (2 side) × side texels: a half-float gradient (every texel lit,
+    the rows different), zip-compressed (a few MB on disk)."""
+    import OpenImageIO as oiio
+
+    buf = oiio.ImageBuf(oiio.ImageSpec(2 * side, side, 3, oiio.HALF))
+    oiio.ImageBufAlgo.fill(buf, (4.0, 2.0, 1.0), (0.1, 0.2, 0.4))
+    buf.specmod().attribute("compression", "zip")
+    assert buf.write(str(folder / "sky.exr")), buf.geterror()
+    return {
+        "name": "big-envmap",
+        "camera": {"eye": [0, 0, 3], "target": [0, 0, 0], "fov": 40},
+        "film": {"width": 16, "height": 16, "tile_size": 16},
+        "integrator": {"type": "path", "spp": 1, "max_depth": 2},
+        "materials": {"grey": {"type": "diffuse", "reflectance": [0.5, 0.5, 0.5]}},
+        "shapes": [{"type": "sphere", "center": [0, 0, 0], "radius": 0.5, "material": "grey"}],
+        "lights": [{"type": "environment", "file": "sky.exr"}],
+    }
+
+
+def nrrd_volume_scene(folder: Path, side: int) -> dict:
+    """A volume scene over a side³ float32 gzip NRRD grid (a slab of 0.5 in zeros: a small file)."""
+    import gzip
+
+    header = f"NRRD0004\ntype: float\ndimension: 3\nsizes: {side} {side} {side}\nendian: little\nencoding: gzip\n\n"
+    plane = np.zeros((side, side), np.float32).tobytes()
+    half = np.full((side, side), 0.5, np.float32).tobytes()
+    with open(folder / "big.nrrd", "wb") as f:
+        f.write(header.encode())
+        with gzip.GzipFile(fileobj=f, mode="wb", compresslevel=1) as z:
+            for k in range(side):
+                z.write(half if side // 4 <= k < 3 * side // 4 else plane)
+    scene = volume_scene(folder, 2)
+    scene["volume"] = {**scene["volume"], "file": "big.nrrd", "format": "nrrd"}
+    return scene
+
+
+def mesh_scene(folder: Path, triangles: int) -> dict:
+    """A binary PLY height field of about ``triangles`` triangles (a grid of quads, two each), in view."""
+    s = max(1, int((triangles / 2) ** 0.5))
+    u = np.linspace(-1.0, 1.0, s + 1, dtype=np.float32)
+    x, y = np.meshgrid(u, u)
+    verts = np.stack([x, y, 0.05 * np.sin(7 * x) * np.cos(5 * y)], axis=-1).reshape(-1, 3).astype("<f4")
+    del x, y
+    i = np.arange(s, dtype=np.int32)
+    a = (i[:, None] * (s + 1) + i[None, :]).reshape(-1)
+    faces = np.empty(2 * s * s, np.dtype([("n", "u1"), ("v", "<i4", (3,))]))
+    faces["n"] = 3
+    faces["v"][0::2] = np.stack([a, a + 1, a + s + 2], axis=-1)
+    faces["v"][1::2] = np.stack([a, a + s + 2, a + s + 1], axis=-1)
+    del a
+    head = (
+        f"ply\nformat binary_little_endian 1.0\nelement vertex {len(verts)}\nproperty float x\nproperty float y\n"
+        f"property float z\nelement face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
+    )
+    with open(folder / "big.ply", "wb") as f:
+        f.write(head.encode())
+        f.write(verts.tobytes())
+        f.write(faces.tobytes())
+    return {
+        "name": "big-mesh",
+        "camera": {"eye": [0, 0, 3], "target": [0, 0, 0], "fov": 40},
+        "film": {"width": 16, "height": 16, "tile_size": 16},
+        "integrator": {"type": "path", "spp": 1, "max_depth": 2},
+        "materials": {"grey": {"type": "diffuse", "reflectance": [0.5, 0.5, 0.5]}},
+        "shapes": [{"type": "mesh", "file": "big.ply", "material": "grey"}],
+        "lights": [{"type": "environment", "radiance": [1, 1, 1]}],
+    }
+
+
+def frame_child(folder: Path, side: int) -> dict:
+    """The API's part of a side × side frame (no filter margin: tiles of 256): every tile's sums added to
+    the accumulator, the frame divided out, its EXR (every AOV, spp, half colour) written and its PNG
+    preview made. "Device" bytes here: the arrays that must exist, the float64 sums (104 bytes a pixel)
+    and the float32 image (49)."""
+    from service.imaging.assemble import FilmAccumulator
+    from service.imaging.exr import write_frame
+    from service.imaging.preview import png_bytes
+    from service.protocol.tile_result import TileResult
+    from service.scene import validate_scene
+    from service.scene.tiles import tile_grid
+
+    data = texture_scene(folder, 4)
+    data["film"] = {"width": side, "height": side, "tile_size": 256, "half": True, "filter": {"type": "box"}}
+    data["integrator"] = {"type": "path", "spp": 64, "max_depth": 2, "noise_threshold": 0.05}
+    scene = validate_scene(data)
+    base = _status_kib("VmRSS") * 1024
+    acc = FilmAccumulator(scene.film)
+    for tile in tile_grid(scene.film):
+        th, tw = tile.height, tile.width
+        f32 = np.float32
+        acc.add(
+            TileResult(
+                tile, tile, np.full((th, tw, 4), 2, f32), np.ones((th, tw), f32), np.full((th, tw, 7), 0.5, f32), np.full((th, tw), 4, f32)
+            )
+        )
+    image = acc.image()
+    write_frame(folder / "frame.exr", image, scene, 1.0, "bench")
+    png = png_bytes(image)
+    assert len(png) > 0
+    return {"base": base, "peak": _status_kib("VmHWM") * 1024, "device_bytes": side * side * (104 + 49)}
+
+
 def child(case: str, folder: Path, side: int) -> dict:
     """One case in this (fresh) process: its RSS figures."""
+    if case == "frame":
+        return frame_child(folder, side)
     from service.scene import validate_scene
     from service.scene.tiles import tile_grid
     from worker.assets import AssetSource
     from worker.device import default_device
     from worker.render import SceneRenderer
 
-    data = texture_scene(folder, side) if case == "texture" else volume_scene(folder, side)
+    make = {"texture": texture_scene, "volume": volume_scene, "envmap": envmap_scene, "nrrd": nrrd_volume_scene, "mesh": mesh_scene}[case]
+    data = make(folder, side)
     scene = validate_scene(data)
     device = default_device()
     base = _status_kib("VmRSS") * 1024
@@ -109,6 +223,10 @@ def child(case: str, folder: Path, side: int) -> dict:
     if case == "texture":
         textures = renderer.compiled.textures
         device_bytes = textures.texels.nbytes + textures.levels.nbytes
+    elif case == "envmap":
+        device_bytes = renderer.compiled.envmap.nbytes
+    elif case == "mesh":
+        device_bytes = renderer.device_bytes()
     else:
         integ = renderer.integrator
         device_bytes = int(integ.grid_buf.size) + int(integ.occ_buf.size)
@@ -176,6 +294,10 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description="peak RSS of the largest texture and volume against their device buffers")
     ap.add_argument("--texture-side", type=int, default=8192)
     ap.add_argument("--volume-side", type=int, default=512)
+    ap.add_argument("--envmap-side", type=int, default=5792, help="the envmap's height (width 2x: 64 Mi texels)")
+    ap.add_argument("--nrrd-side", type=int, default=512)
+    ap.add_argument("--mesh-triangles", type=int, default=20_000_000, help="the PLY mesh's triangles (max_triangles)")
+    ap.add_argument("--frame-side", type=int, default=4096, help="the frame's width and height (max_pixels: 8192)")
     ap.add_argument("--farm-volume-side", type=int, default=400)
     ap.add_argument("--skip-farm", action="store_true")
     ap.add_argument("--rounds", type=int, default=1)
@@ -193,7 +315,15 @@ def main(argv: list[str] | None = None) -> None:
         runs["farm volume"] = []
     for _ in range(args.rounds):
         for case in cases:
-            runs[case].append(run_case(case, args.texture_side if case == "texture" else args.volume_side))
+            sides = {
+                "texture": args.texture_side,
+                "volume": args.volume_side,
+                "envmap": args.envmap_side,
+                "nrrd": args.nrrd_side,
+                "frame": args.frame_side,
+                "mesh": args.mesh_triangles,
+            }
+            runs[case].append(run_case(case, sides[case]))
         if "farm volume" in runs:
             runs["farm volume"].append(farm_volume(args.farm_volume_side))
     print(f"{'case':<12} {'base MiB':>9} {'peak MiB':>9} {'device MiB':>11} {'(peak-base)/device':>19}")
