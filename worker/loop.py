@@ -96,6 +96,7 @@ import redis
 import tenacity
 
 from service.backoff import exponential, failure, next_sleep
+from service.protocol.connection import unavailable_for_now
 from service.protocol.queue import MAX_CLAIM_BATCH, Queue, Task, connect
 from service.scene import tile_grid, validate_scene
 from service.settings import Settings, get_settings
@@ -302,7 +303,8 @@ class Worker:
 
     # -- Redis with backoff ----------------------------------------------------------------
     def _redis(self, fn: Callable[[], T], give_up_when_stopping: bool = True, patience: float | None = None) -> T:
-        """Call fn until Redis answers; give up when stopping, or after ``patience`` seconds.
+        """Call fn until Redis answers (and does not refuse it for now: `unavailable_for_now`); give up when
+        stopping, or after ``patience`` seconds.
 
         Backs off exponentially from 0.1 s, doubling up to ``backoff_max_seconds``."""
         start = time.monotonic()
@@ -317,7 +319,9 @@ class Worker:
             raise GaveUp(str(failure(state))) from None
 
         retrying = tenacity.Retrying(
-            retry=tenacity.retry_if_exception_type((redis.ConnectionError, redis.TimeoutError, OSError)),
+            # Also a Redis that answers but refuses for now (out of memory, MISCONF, read-only): it was a
+            # ResponseError out of the claim that took the worker down, and the job waited for a restart.
+            retry=tenacity.retry_if_exception(lambda e: isinstance(e, OSError) or unavailable_for_now(e)),
             stop=give_up,
             wait=exponential(0.1, self.settings.backoff_max_seconds),
             before_sleep=log_retry,

@@ -36,7 +36,7 @@ from .. import __version__, refine, render_cache
 from ..imaging.assemble import FilmAccumulator
 from ..imaging.exr import write_frame
 from ..imaging.preview import png_bytes, write_png
-from ..protocol.connection import QueueUnavailable
+from ..protocol.connection import QueueUnavailable, refusal
 from ..protocol.queue import Queue
 from ..protocol.tile_result import TileResult
 from ..scene import Scene, tile_grid, validate_scene
@@ -119,7 +119,11 @@ class Assembler(FrameAssembly):
         try:
             self.finalize(job_id)
             self._interrupted.pop(job_id, None)
-        except TRANSIENT_REDIS_ERRORS as e:
+        except Exception as e:
+            if not isinstance(e, TRANSIENT_REDIS_ERRORS) and refusal(e) is None:  # (refusal: out of memory, MISCONF...)
+                log.exception("assembling job %s failed", job_id)  # a failed assembly fails the job, with the reason
+                self._abort(job_id, f"assembling the frame failed: {e}")
+                return
             # Redis went away (killed, restarting, loading its AOF, failing over) mid-assembly: nothing
             # is wrong with the job. Its guard lapses after a lease and `recover` assembles it again
             # (which it can only do with Redis answering), unless that keeps failing the same way.
@@ -128,9 +132,6 @@ class Assembler(FrameAssembly):
                 log.warning("assembling job %s was interrupted by Redis (%s): it is assembled again once Redis is back", job_id, e)
                 return
             self._abort(job_id, f"assembling the frame failed {times} times on a Redis error: {e}")
-        except Exception as e:  # a failed assembly fails the job, with the reason
-            log.exception("assembling job %s failed", job_id)
-            self._abort(job_id, f"assembling the frame failed: {e}")
 
     def _abort(self, job_id: str, message: str) -> None:
         self._interrupted.pop(job_id, None)

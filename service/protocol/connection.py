@@ -8,6 +8,7 @@ registered scripts, and the Redis clock.
 
 from __future__ import annotations
 
+import re
 from typing import Any
 
 import redis
@@ -43,6 +44,38 @@ def connect(url: str, *, asyncio: bool = False):
 
 class QueueUnavailable(RuntimeError):
     """Redis cannot be reached (the caller backs off and retries)."""
+
+
+# The replies of a Redis that answers but refuses writes for now, as a plain command's error code or, inside a
+# script, as the "-CODE ..." of the call that failed ("Error running script ...: @user_script:262: -OOM command not
+# allowed ..."), which redis-py leaves a plain ResponseError. Each ends once an operator (or Redis) fixes the cause.
+_REFUSALS = {
+    "OOM": "Redis is out of memory (its maxmemory is reached, with a policy of noeviction): raise maxmemory or free memory",
+    "MISCONF": "Redis refuses writes: it failed to save its snapshot (MISCONF: check the disk of its dump directory)",
+    "READONLY": "Redis refuses writes: it is a read-only replica (a failover in progress?)",
+    "BUSY": "Redis is busy running a script",
+    "LOADING": "Redis is loading its data set",
+    "MASTERDOWN": "Redis lost its link to its master",
+    "NOREPLICAS": "Redis has not enough good replicas to accept writes",
+    "TRYAGAIN": "Redis asks to try again",
+    "CLUSTERDOWN": "the Redis cluster is down",
+}
+_REFUSAL_CODE = re.compile(r"(?:^|: -)(" + "|".join(_REFUSALS) + r")\b")
+
+
+def refusal(error: BaseException) -> str | None:
+    """What a Redis error means where it is one that lasts only until Redis is well again (out of memory,
+    MISCONF, a read-only replica, loading...): the reason to show, or None for any other error. Callers that
+    wait out an outage wait these out too: a worker or an assembly that gave up on one lost work that could finish."""
+    if not isinstance(error, redis.ResponseError):
+        return None
+    found = _REFUSAL_CODE.search(str(error))
+    return f"{_REFUSALS[found.group(1)]} ({error})" if found else None
+
+
+def unavailable_for_now(error: BaseException) -> bool:
+    """True for an error that says Redis cannot do it for now (unreachable, timed out, or a `refusal`)."""
+    return isinstance(error, (redis.ConnectionError, redis.TimeoutError, QueueUnavailable)) or refusal(error) is not None
 
 
 class QueueClient:
