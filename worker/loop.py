@@ -123,6 +123,7 @@ PRIORITY_CHECK_SECONDS = 0.1  # how late a higher-priority job may see a worker'
 # batch after every tile (each tile's claim and release events, over and over)
 PRIORITY_CHECK_MAX_SECONDS = 5.0
 EXIT_TASK_TIMEOUT = 75  # EX_TEMPFAIL: a task hung past tile_timeout_seconds; restart this worker
+EXIT_ID_IN_USE = 78  # EX_CONFIG: another live worker has this worker's id (`Worker.check_id_free`)
 
 
 class TaskTimeout(RuntimeError):
@@ -254,6 +255,7 @@ class Worker:
     def run(self) -> None:
         from .device import default_device
 
+        self.check_id_free()
         self.device = default_device()
         log.info("worker %s on %s", self.id, self.device.description())
         lease_thread = threading.Thread(target=self._lease_loop, name="lease", daemon=True)
@@ -300,6 +302,36 @@ class Worker:
                 pass
             self.api.close()
             log.info("worker %s stopped", self.id)
+
+    def check_id_free(self) -> None:
+        """Exit (code `EXIT_ID_IN_USE`) if another live worker heartbeats under this worker's id.
+
+        Two workers given one id (a copied config) merged into one row of the registry, each heartbeat
+        overwriting the other's, their counts lost when either stopped and deregistered, and an operator's
+        drain or disable reached both. A registration under the id from another process is waited on, before
+        this worker's first heartbeat: it lapses (a lease without a heartbeat: a predecessor that died, a
+        restart under its id) and this worker goes on, or it heartbeats again (a twin) and this one exits."""
+        me = (socket.gethostname(), str(os.getpid()))
+        try:
+            first = self._redis(lambda: self.queue.registration(self.id))
+            while first is not None and first[:2] != me:
+                if self.stopping.wait(self.interval):
+                    return
+                seen = self._redis(lambda: self.queue.registration(self.id))
+                if seen is None or seen[2] == first[2] and self._redis(self.queue.now) * 1000 - seen[2] >= self.queue.lease_ms:
+                    return  # deregistered meanwhile, or silent for a lease: not alive
+                if seen[2] != first[2]:
+                    log.error(
+                        "worker id %s is in use by a live worker (host %s, pid %s): give each worker its own id "
+                        "(CLFARM_WORKER_ID); exiting with code %d",
+                        self.id,
+                        seen[0],
+                        seen[1],
+                        EXIT_ID_IN_USE,
+                    )
+                    raise SystemExit(EXIT_ID_IN_USE)
+        except GaveUp:
+            return  # stopping while Redis was down
 
     # -- Redis with backoff ----------------------------------------------------------------
     def _redis(self, fn: Callable[[], T], give_up_when_stopping: bool = True, patience: float | None = None) -> T:

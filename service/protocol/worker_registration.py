@@ -45,6 +45,13 @@ class WorkerRegistration(QueueClient):
         p.delete(self._k("worker", worker))
         p.execute()
 
+    def registration(self, worker: str) -> tuple[str, str, int] | None:
+        """(host, pid, last heartbeat in ms by the Redis clock) that ``worker`` last heartbeated with, or None
+        (never, deregistered, forgotten). A worker starting reads it to tell a live twin under its id from a
+        predecessor that died (`worker.loop.Worker.check_id_free`)."""
+        host, pid, seen = self.r.hmget(self._k("worker", worker), ["host", "pid", "last_seen"])
+        return None if seen is None else (host or "", pid or "", int(seen))
+
     def workers(self) -> list[WorkerInfo]:
         now = self.now()
         # decode_responses=True: members are str (redis-py's types say bytes | str)
