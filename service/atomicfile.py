@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import secrets
 import threading
 from collections.abc import Callable, Iterator
@@ -187,6 +188,39 @@ def abandon_unfinished() -> list[Path]:
         for tmp in removed:
             tmp.unlink(missing_ok=True)
         _unfinished.clear()
+    return removed
+
+
+_TMP_NAME = re.compile(r"^\..+\.\d+\.[0-9a-f]{8}\.tmp(\.[a-z]+)?$")
+"""The names `_tmp_name` makes."""
+
+
+def remove_abandoned(folder: str | os.PathLike, idle_seconds: float) -> list[Path]:
+    """Remove the temporary files (`tmp_name`'s) in ``folder`` that nothing has written for ``idle_seconds``:
+    those of a process killed mid-write (kill -9, a crash, a power cut), which nothing else removes (an
+    upload's, a prepared BVH's: the disk filled up with them, one per upload cut short). The files' age is
+    measured against the mtime of a file made there now, by the filesystem's clock, not this machine's: an
+    API whose clock is off (or another host's, on shared storage) never takes a live upload for abandoned."""
+    folder = Path(folder)
+    try:
+        probe = folder / f".probe.{os.getpid()}.{secrets.token_hex(4)}"
+        with open_private(probe):
+            pass
+        try:
+            now = probe.stat().st_mtime
+        finally:
+            probe.unlink(missing_ok=True)
+        names = [p for p in folder.iterdir() if _TMP_NAME.match(p.name)]
+    except OSError:  # no such folder yet, or not writable: nothing of ours to remove
+        return []
+    removed = []
+    for path in names:
+        try:
+            if now - path.stat().st_mtime > idle_seconds:
+                path.unlink()
+                removed.append(path)
+        except OSError:  # renamed into place or removed meanwhile
+            continue
     return removed
 
 

@@ -38,6 +38,7 @@ from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from .. import __version__
+from ..atomicfile import remove_abandoned
 from ..events import AsyncEvents
 from ..protocol.connection import refusal
 from ..protocol.queue import Queue, connect
@@ -213,6 +214,17 @@ async def _recovery_loop(farm: Farm) -> None:
             log.exception("assembly recovery failed")
 
 
+def _remove_abandoned_uploads(settings: Settings) -> None:
+    """The temporary files of uploads cut short by an API killed mid-write (assets in ``DATA/tmp``, prepared BVHs
+    in ``DATA/prepared``): never served (they are renamed into place only when whole) and, before, never removed.
+    Idle ten times the body timeout (a live upload writes more often: a stalled one is dropped after one)."""
+    idle = max(600.0, 10 * settings.body_idle_timeout_seconds)
+    for folder in (settings.data / "tmp", settings.data / "prepared"):
+        removed = remove_abandoned(folder, idle)
+        if removed:
+            log.info("removed %d abandoned upload file(s) from %s (an API stopped mid-upload)", len(removed), folder.name)
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
     if not settings.redis_url:
@@ -231,6 +243,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         storage.ensure()
+        _remove_abandoned_uploads(settings)
         task = asyncio.create_task(_recovery_loop(farm))
         try:
             yield
