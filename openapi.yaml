@@ -3404,6 +3404,12 @@ components:
           type: number
           title: Last Seen
           description: its last heartbeat, seconds since the epoch
+        seen_ago:
+          type: number
+          title: Seen Ago
+          description: 'seconds since its last heartbeat, by the farm''s (Redis'') clock: right whatever the reader''s clock
+            says'
+          default: 0.0
         started_at:
           anyOf:
           - type: number

@@ -656,7 +656,8 @@ def workers_table(rows: list[dict], now: float | None = None) -> Table:
             f"{w['job']} {task}".strip() if w.get("job") else task,
             str(w["tiles_done"]),
             str(w["tiles_failed"]),
-            _age(now - w["last_seen"]),
+            # the farm's own age of it: a client whose clock is off read a live worker as seen an hour ago
+            _age(w["seen_ago"] if "seen_ago" in w else now - w["last_seen"]),
         )
     return table
 

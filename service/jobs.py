@@ -231,6 +231,9 @@ class WorkerInfo(BaseModel):
     compute_units: int | None = Field(default=None, description="the device's compute units")
     alive: bool = Field(description="its last heartbeat is less than one tile lease old")
     last_seen: float = Field(description="its last heartbeat, seconds since the epoch")
+    seen_ago: float = Field(
+        default=0.0, description="seconds since its last heartbeat, by the farm's (Redis') clock: right whatever the reader's clock says"
+    )
     started_at: float | None = Field(default=None, description="when it started, seconds since the epoch")
     job: str | None = Field(default=None, description="job of the tile being rendered")
     tile: int | None = Field(default=None, description="index of the tile being rendered")

@@ -135,6 +135,7 @@ def worker_from(wid: str, score: float, h: dict, now: float, lease_ms: int, mark
         compute_units=int(h["compute_units"]) if h.get("compute_units") else None,
         alive=alive,
         last_seen=last,
+        seen_ago=max(0.0, now - last),
         started_at=ms_to_s(h.get("started_at")),
         job=h.get("job") or None,
         tile=int(h["tile"]) if h.get("tile") else None,

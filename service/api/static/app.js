@@ -1078,7 +1078,7 @@
           : w.job
             ? h('span', null, badge('rendering'), ' ', h('a', { href: `#/jobs/${w.job}`, class: 'mono' }, w.job), w.tile != null ? ` · tile ${w.tile}` : w.photon_task != null ? ` · photons ${w.photon_task}` : '')
             : badge('idle');
-        const ago = now() - w.last_seen;
+        const ago = w.seen_ago ?? (now() - w.last_seen);  // the farm's clock: a browser's may be off by hours
         const shown = !w.alive ? 'offline' : w.state === 'draining' || w.state === 'disabled' ? w.state : w.job ? 'rendering' : 'idle';
         return h('tr', { 'data-worker': w.id, 'data-state': shown },
           h('td', { class: 'primary-cell' }, h('span', { class: `alive-dot${w.alive ? '' : ' off'}` }),
@@ -1086,7 +1086,7 @@
             h('span', { class: 'job-id' }, w.id + (w.pid ? ` · pid ${w.pid}` : '') + (w.tags && w.tags.length ? ` · tags ${w.tags.join(',')}` : ''))),
           h('td', { 'data-label': 'Device', title: w.device || '' }, deviceCell(w.device)),
           h('td', { 'data-label': 'State' }, state),
-          h('td', { class: `num${ago > 10 ? ' stale' : ''}`, 'data-label': 'Last heartbeat', title: fmtClock(w.last_seen) }, fmtAgo(w.last_seen)),
+          h('td', { class: `num${ago > 10 ? ' stale' : ''}`, 'data-label': 'Last heartbeat', title: fmtClock(w.last_seen) }, w.last_seen ? `${fmtDuration(ago)} ago` : '—'),
           h('td', { class: 'num', 'data-label': 'Tiles rendered' }, w.tiles_done),
           h('td', { class: `num${w.tiles_failed ? ' stale' : ''}`, 'data-label': 'Failures' }, w.tiles_failed),
           h('td', { class: 'num', 'data-label': 'Scenes built' }, w.scenes_built));
