@@ -56,3 +56,25 @@ def test_redis_flushed_under_a_running_job(farm_factory, tmp_path):
     assert "failed: ApiRefused" not in log and "could not record the failure" not in log, log[-3000:]
     assert farm.workers[0].poll() is None and farm.api.poll() is None
     assert all(p.exists() for p in kept)  # the finished job's image stays in the storage folder (its record is gone)
+
+
+def test_a_jobs_task_records_evicted_fail_it_saying_so_and_a_retry_renders_it(farm_factory, tmp_path):
+    """One key of a job lost (an eviction policy other than noeviction drops keys one by one): its tile
+    hash gone, the claims dropped its stream entries as stale and the job stayed queued for ever. Now the
+    first claim fails it naming the cause, and a retry (the API's) renders it whole."""
+    from farm_fixtures import assert_same_image, render_in_process
+
+    farm = farm_factory(workers=0, lease=1.0)
+    scene = tiny_scene(width=32, height=16, spp=4, seed=8)
+    jid = farm.client.submit(scene)["id"]
+    r = redis.Redis.from_url(farm.redis.url)
+    assert r.delete(f"clfarm:job:{jid}:tiles") == 1  # what the eviction of that key leaves
+    farm.add_worker()
+    job = farm.wait_job(jid, timeout=60)
+    assert job["state"] == "failed" and "lost the records of the job's tiles" in job["error"] and "noeviction" in job["error"], job
+    farm.client.retry(jid)
+    job = farm.wait_job(jid, timeout=60)
+    assert job["state"] == "done", job
+    assert job["counts"]["done"] == job["counts"]["total"] == 2, job["counts"]
+    farm.client.fetch_image(jid, tmp_path / "out.exr")
+    assert_same_image(tmp_path / "out.exr", render_in_process(scene))

@@ -34,6 +34,15 @@ local function adopt(sk, e, takeover)
   -- whose lease lapsed while it was busy: XAUTOCLAIM has just reset its idle time, which
   -- is a renew. Not a takeover, not an attempt; the claim goes on to other work.
   if takeover and prev == worker and held[sk .. ' ' .. id] then return nil end
+  -- An entry of an active job whose task records are gone (its enqueue wrote them): Redis lost the key (an
+  -- eviction policy other than noeviction, a partial restore). The entry was dropped as stale and the job
+  -- waited for ever; it fails, saying so (a retry renders its tasks again).
+  if active(state) and redis.call('EXISTS', tk) == 0 then
+    drop_entry(sk, id)
+    fail_job(jid, task_name(kind, n) .. ': Redis has lost the records of the job\'s ' .. kind .. 's (a key evicted? '
+      .. 'the farm needs maxmemory-policy noeviction): retry the job to render them again')
+    return nil
+  end
   if not active(state) or redis.call('HGET', tk, 't:' .. n) ~= ticket or ts == 'done' or ts == 'failed' then
     drop_entry(sk, id)
     return nil
