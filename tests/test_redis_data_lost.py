@@ -78,3 +78,14 @@ def test_a_jobs_task_records_evicted_fail_it_saying_so_and_a_retry_renders_it(fa
     assert job["counts"]["done"] == job["counts"]["total"] == 2, job["counts"]
     farm.client.fetch_image(jid, tmp_path / "out.exr")
     assert_same_image(tmp_path / "out.exr", render_in_process(scene))
+
+
+def test_the_api_warns_at_its_start_when_redis_may_evict_its_keys(farm_factory):
+    farm = farm_factory(workers=0, lease=1.0)
+    r = redis.Redis.from_url(farm.redis.url)
+    assert "maxmemory-policy" not in farm.log_tail("api", 200)
+    r.config_set("maxmemory", str(1 << 30))
+    r.config_set("maxmemory-policy", "allkeys-lru")
+    farm.stop_api()
+    farm.start_api()
+    assert "Redis evicts keys when full (maxmemory-policy allkeys-lru" in farm.log_tail("api", 200)

@@ -214,6 +214,23 @@ async def _recovery_loop(farm: Farm) -> None:
             log.exception("assembly recovery failed")
 
 
+def _warn_of_eviction(queue: Queue) -> None:
+    """A WARNING at start when Redis may evict keys (a ``maxmemory-policy`` other than noeviction, with a
+    ``maxmemory``): the farm's records are not a cache, and a job that loses one fails (claim.lua) or vanishes."""
+    try:
+        memory = queue.r.info("memory")
+    except redis.RedisError:
+        return  # Redis is down at start-up: requests say so
+    policy, limit = memory.get("maxmemory_policy", "noeviction"), int(memory.get("maxmemory", 0) or 0)
+    if policy != "noeviction" and limit > 0:
+        log.warning(
+            "Redis evicts keys when full (maxmemory-policy %s, maxmemory %d bytes): a job whose records it evicts fails "
+            "or is lost; set maxmemory-policy noeviction (a full Redis then refuses writes, and the farm waits)",
+            policy,
+            limit,
+        )
+
+
 def _remove_abandoned_uploads(settings: Settings) -> None:
     """The temporary files of uploads cut short by an API killed mid-write (assets in ``DATA/tmp``, prepared BVHs
     in ``DATA/prepared``): never served (they are renamed into place only when whole) and, before, never removed.
@@ -244,6 +261,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI):
         storage.ensure()
         _remove_abandoned_uploads(settings)
+        await run_in_threadpool(_warn_of_eviction, queue)
         task = asyncio.create_task(_recovery_loop(farm))
         try:
             yield
