@@ -69,8 +69,11 @@ def refusal(error: BaseException) -> str | None:
     wait out an outage wait these out too: a worker or an assembly that gave up on one lost work that could finish."""
     if not isinstance(error, redis.ResponseError):
         return None
+    # (redis-py takes the code off the message of a plain command's OOM and READONLY: their classes say it)
+    mapped = {redis.exceptions.OutOfMemoryError: "OOM", redis.exceptions.ReadOnlyError: "READONLY"}.get(type(error))
     found = _REFUSAL_CODE.search(str(error))
-    return f"{_REFUSALS[found.group(1)]} ({error})" if found else None
+    code = mapped or (found.group(1) if found else None)
+    return f"{_REFUSALS[code]} ({error})" if code else None
 
 
 def unavailable_for_now(error: BaseException) -> bool:
