@@ -49,7 +49,8 @@ class WorkerRegistration(QueueClient):
         """(host, pid, last heartbeat in ms by the Redis clock) that ``worker`` last heartbeated with, or None
         (never, deregistered, forgotten). A worker starting reads it to tell a live twin under its id from a
         predecessor that died (`worker.loop.Worker.check_id_free`)."""
-        host, pid, seen = self.r.hmget(self._k("worker", worker), ["host", "pid", "last_seen"])
+        # decode_responses=True: the values are str (redis-py's types say bytes | str)
+        host, pid, seen = cast("list[str | None]", self.r.hmget(self._k("worker", worker), ["host", "pid", "last_seen"]))
         return None if seen is None else (host or "", pid or "", int(seen))
 
     def workers(self) -> list[WorkerInfo]:
