@@ -61,7 +61,8 @@ def test_redis_flushed_under_a_running_job(farm_factory, tmp_path):
 def test_a_jobs_task_records_evicted_fail_it_saying_so_and_a_retry_renders_it(farm_factory, tmp_path):
     """One key of a job lost (an eviction policy other than noeviction drops keys one by one): its tile
     hash gone, the claims dropped its stream entries as stale and the job stayed queued for ever. Now the
-    first claim fails it naming the cause, and a retry (the API's) renders it whole."""
+    first claim fails it naming the cause, and a retry (the API's) renders it whole; an API started on a
+    Redis that may evict keys warns of it."""
     from farm_fixtures import assert_same_image, render_in_process
 
     farm = farm_factory(workers=0, lease=1.0)
@@ -78,11 +79,7 @@ def test_a_jobs_task_records_evicted_fail_it_saying_so_and_a_retry_renders_it(fa
     assert job["counts"]["done"] == job["counts"]["total"] == 2, job["counts"]
     farm.client.fetch_image(jid, tmp_path / "out.exr")
     assert_same_image(tmp_path / "out.exr", render_in_process(scene))
-
-
-def test_the_api_warns_at_its_start_when_redis_may_evict_its_keys(farm_factory):
-    farm = farm_factory(workers=0, lease=1.0)
-    r = redis.Redis.from_url(farm.redis.url)
+    # the API warns at its start when Redis may evict its keys
     assert "maxmemory-policy" not in farm.log_tail("api", 200)
     r.config_set("maxmemory", str(1 << 30))
     r.config_set("maxmemory-policy", "allkeys-lru")
