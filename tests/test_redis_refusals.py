@@ -16,9 +16,11 @@ from collections.abc import Callable
 
 import pytest
 import redis
-from farm_fixtures import TestFarm, assert_same_image, render_in_process, start_farm, tiny_scene
+from farm_fixtures import TestFarm, assert_same_image, redis_server, render_in_process, start_farm, tiny_scene  # noqa: F401
 
+from service.api.redis_outage import RedisOutage
 from service.client import FarmError
+from service.protocol.queue import Queue, connect
 
 
 @pytest.fixture(scope="module")
@@ -84,3 +86,47 @@ def test_redis_refusing_writes_holds_the_worker_and_the_job_finishes_once_it_is_
         assert all(t["state"] == "done" and t["attempts"] == 1 for t in job["tiles"]), job["tiles"]
         farm.client.fetch_image(jid, tmp_path / "out.exr")
         assert_same_image(tmp_path / "out.exr", render_in_process(scene))
+
+
+def test_the_apis_outage_watcher_waits_until_a_full_redis_accepts_writes_again(redis_server):  # noqa: F811
+    """The API's watcher pinged: a Redis out of memory answers PING, so each 503 logged "unreachable" and, a
+    second later, "reachable again", over and over. Its probe is now a write, which ends the outage only once
+    Redis takes writes. The real watcher and Redis; each probe counted, so nothing waits on the clock."""
+    import asyncio
+
+    queue = Queue(connect(redis_server.url), lease_seconds=1.0)
+    r = redis.Redis.from_url(redis_server.url)
+    probes: list[bool] = []
+
+    def probe() -> bool:
+        try:
+            ok = queue.writable()
+        except redis.RedisError:
+            ok = False
+        probes.append(ok)
+        return ok
+
+    async def scenario() -> None:
+        outage = RedisOutage(probe, interval=0.01)
+        lift = out_of_memory(r)
+        try:
+            with pytest.raises(redis.RedisError) as refused:
+                queue.writable()
+            outage.failed(refused.value)
+            for _ in range(3000):  # (30 s at most)
+                if len(probes) >= 5 or not outage.down:
+                    break
+                await asyncio.sleep(0.01)
+            assert outage.down and not any(probes), probes
+        finally:
+            lift()
+        for _ in range(3000):
+            if not outage.down:
+                break
+            await asyncio.sleep(0.01)
+        assert not outage.down and probes[-1], probes
+
+    try:
+        asyncio.run(scenario())
+    finally:
+        queue.r.close()

@@ -116,7 +116,7 @@ def _install_error_handlers(app: FastAPI, redact: Redactor) -> None:
     async def redis_down(request: Request, e: redis.RedisError):
         outage = getattr(request.app.state, "redis_outage", None)
         if outage is None:  # (one per app: the first error creates it, with the farm's ping)
-            outage = request.app.state.redis_outage = RedisOutage(request.app.state.farm.queue.ping)
+            outage = request.app.state.redis_outage = RedisOutage(request.app.state.farm.queue.writable)
         outage.failed(e)  # one line when Redis goes, one when it is back: not one per request
         msg = refusal(e) or f"Redis is unavailable: {e}"  # out of memory, MISCONF...: the reason, to fix
         return body(request, 503, msg, [msg], {"Retry-After": "1"})

@@ -2,8 +2,9 @@
 
 While Redis is unreachable every request that needs it answers 503 (service/api/app.py). The
 first such error logs a WARNING naming the error; the ones after it are DEBUG. A watcher then
-pings Redis every ``interval`` seconds (off the event loop) and logs at INFO when it answers
-again, so the console says when the farm recovered even if no request came in the meantime.
+probes Redis every ``interval`` seconds (off the event loop: the farm's probe is a write, since a Redis out
+of memory answers PING and refuses writes, which logged "back" and then the next failure again, once a second)
+and logs at INFO when it answers again, so the console says when the farm recovered even if no request came in the meantime.
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ from __future__ import annotations
 import asyncio
 import logging
 from collections.abc import Callable
+
+from ..protocol.connection import refusal
 
 log = logging.getLogger("clfarm.api")
 
@@ -28,7 +31,11 @@ class RedisOutage:
             log.debug("Redis error: %s", error)
             return
         self.down = True
-        log.warning("Redis is unreachable (%s): requests that need it answer 503 until it is back", error)
+        why = refusal(error)
+        if why is not None:  # it answers, and refuses writes: the watcher's probe is a write, so this ends once they go in
+            log.warning("%s: requests that need it answer 503 until it accepts writes again", why)
+        else:
+            log.warning("Redis is unreachable (%s): requests that need it answer 503 until it is back", error)
         self._watcher = asyncio.get_running_loop().create_task(self._watch())
 
     async def _watch(self) -> None:

@@ -96,6 +96,11 @@ class QueueClient:
     def ping(self) -> bool:
         return bool(self.r.ping())
 
+    def writable(self) -> bool:
+        """Redis answers and accepts a write: a full (OOM) Redis answers PING yet refuses every write (a
+        `refusal`), so a PING cannot say that an outage of the farm's writes is over."""
+        return bool(self.r.set(self._k("write-probe"), "1", px=10_000))
+
     def now(self) -> float:
         """The Redis clock, seconds."""
         return int(self.scripts.now(args=[self.prefix])) / 1000.0
