@@ -96,6 +96,7 @@ import redis
 import tenacity
 
 from service.backoff import exponential, failure, next_sleep
+from service.protocol.connection import unavailable_for_now
 from service.protocol.queue import MAX_CLAIM_BATCH, Queue, Task, connect
 from service.scene import tile_grid, validate_scene
 from service.settings import Settings, get_settings
@@ -122,6 +123,7 @@ PRIORITY_CHECK_SECONDS = 0.1  # how late a higher-priority job may see a worker'
 # batch after every tile (each tile's claim and release events, over and over)
 PRIORITY_CHECK_MAX_SECONDS = 5.0
 EXIT_TASK_TIMEOUT = 75  # EX_TEMPFAIL: a task hung past tile_timeout_seconds; restart this worker
+EXIT_ID_IN_USE = 78  # EX_CONFIG: another live worker has this worker's id (`Worker.check_id_free`)
 
 
 class TaskTimeout(RuntimeError):
@@ -253,6 +255,7 @@ class Worker:
     def run(self) -> None:
         from .device import default_device
 
+        self.check_id_free()
         self.device = default_device()
         log.info("worker %s on %s", self.id, self.device.description())
         lease_thread = threading.Thread(target=self._lease_loop, name="lease", daemon=True)
@@ -300,9 +303,40 @@ class Worker:
             self.api.close()
             log.info("worker %s stopped", self.id)
 
+    def check_id_free(self) -> None:
+        """Exit (code `EXIT_ID_IN_USE`) if another live worker heartbeats under this worker's id.
+
+        Two workers given one id (a copied config) merged into one row of the registry, each heartbeat
+        overwriting the other's, their counts lost when either stopped and deregistered, and an operator's
+        drain or disable reached both. A registration under the id from another process is waited on, before
+        this worker's first heartbeat: it lapses (a lease without a heartbeat: a predecessor that died, a
+        restart under its id) and this worker goes on, or it heartbeats again (a twin) and this one exits."""
+        me = (socket.gethostname(), str(os.getpid()))
+        try:
+            first = self._redis(lambda: self.queue.registration(self.id))
+            while first is not None and first[:2] != me:
+                if self.stopping.wait(self.interval):
+                    return
+                seen = self._redis(lambda: self.queue.registration(self.id))
+                if seen is None or seen[2] == first[2] and self._redis(self.queue.now) * 1000 - seen[2] >= self.queue.lease_ms:
+                    return  # deregistered meanwhile, or silent for a lease: not alive
+                if seen[2] != first[2]:
+                    log.error(
+                        "worker id %s is in use by a live worker (host %s, pid %s): give each worker its own id "
+                        "(CLFARM_WORKER_ID); exiting with code %d",
+                        self.id,
+                        seen[0],
+                        seen[1],
+                        EXIT_ID_IN_USE,
+                    )
+                    raise SystemExit(EXIT_ID_IN_USE)
+        except GaveUp:
+            return  # stopping while Redis was down
+
     # -- Redis with backoff ----------------------------------------------------------------
     def _redis(self, fn: Callable[[], T], give_up_when_stopping: bool = True, patience: float | None = None) -> T:
-        """Call fn until Redis answers; give up when stopping, or after ``patience`` seconds.
+        """Call fn until Redis answers (and does not refuse it for now: `unavailable_for_now`); give up when
+        stopping, or after ``patience`` seconds.
 
         Backs off exponentially from 0.1 s, doubling up to ``backoff_max_seconds``."""
         start = time.monotonic()
@@ -317,7 +351,9 @@ class Worker:
             raise GaveUp(str(failure(state))) from None
 
         retrying = tenacity.Retrying(
-            retry=tenacity.retry_if_exception_type((redis.ConnectionError, redis.TimeoutError, OSError)),
+            # Also a Redis that answers but refuses for now (out of memory, MISCONF, read-only): it was a
+            # ResponseError out of the claim that took the worker down, and the job waited for a restart.
+            retry=tenacity.retry_if_exception(lambda e: isinstance(e, OSError) or unavailable_for_now(e)),
             stop=give_up,
             wait=exponential(0.1, self.settings.backoff_max_seconds),
             before_sleep=log_retry,

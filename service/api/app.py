@@ -41,7 +41,9 @@ from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from .. import __version__
+from ..atomicfile import remove_abandoned
 from ..events import AsyncEvents
+from ..protocol.connection import refusal
 from ..protocol.queue import Queue, connect
 from ..scene import Scene
 from ..settings import Settings, get_settings
@@ -117,9 +119,9 @@ def _install_error_handlers(app: FastAPI, redact: Redactor) -> None:
     async def redis_down(request: Request, e: redis.RedisError):
         outage = getattr(request.app.state, "redis_outage", None)
         if outage is None:  # (one per app: the first error creates it, with the farm's ping)
-            outage = request.app.state.redis_outage = RedisOutage(request.app.state.farm.queue.ping)
+            outage = request.app.state.redis_outage = RedisOutage(request.app.state.farm.queue.writable)
         outage.failed(e)  # one line when Redis goes, one when it is back: not one per request
-        msg = f"Redis is unavailable: {e}"
+        msg = refusal(e) or f"Redis is unavailable: {e}"  # out of memory, MISCONF...: the reason, to fix
         return body(request, 503, msg, [msg], {"Retry-After": "1"})
 
     @app.exception_handler(OSError)
@@ -239,6 +241,34 @@ async def _recovery_loop(farm: Farm) -> None:
             log.exception("assembly recovery failed")
 
 
+def _warn_of_eviction(queue: Queue) -> None:
+    """A WARNING at start when Redis may evict keys (a ``maxmemory-policy`` other than noeviction, with a
+    ``maxmemory``): the farm's records are not a cache, and a job that loses one fails (claim.lua) or vanishes."""
+    try:
+        memory = queue.r.info("memory")
+    except redis.RedisError:
+        return  # Redis is down at start-up: requests say so
+    policy, limit = memory.get("maxmemory_policy", "noeviction"), int(memory.get("maxmemory", 0) or 0)
+    if policy != "noeviction" and limit > 0:
+        log.warning(
+            "Redis evicts keys when full (maxmemory-policy %s, maxmemory %d bytes): a job whose records it evicts fails "
+            "or is lost; set maxmemory-policy noeviction (a full Redis then refuses writes, and the farm waits)",
+            policy,
+            limit,
+        )
+
+
+def _remove_abandoned_uploads(settings: Settings) -> None:
+    """The temporary files of uploads cut short by an API killed mid-write (assets in ``DATA/tmp``, prepared BVHs
+    in ``DATA/prepared``): never served (they are renamed into place only when whole) and, before, never removed.
+    Idle ten times the body timeout (a live upload writes more often: a stalled one is dropped after one)."""
+    idle = max(600.0, 10 * settings.body_idle_timeout_seconds)
+    for folder in (settings.data / "tmp", settings.data / "prepared"):
+        removed = remove_abandoned(folder, idle)
+        if removed:
+            log.info("removed %d abandoned upload file(s) from %s (an API stopped mid-upload)", len(removed), folder.name)
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
     if not settings.redis_url:
@@ -257,6 +287,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         storage.ensure()
+        _remove_abandoned_uploads(settings)
+        await run_in_threadpool(_warn_of_eviction, queue)
         task = asyncio.create_task(_recovery_loop(farm))
         try:
             yield
