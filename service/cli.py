@@ -462,6 +462,12 @@ def status(
                 f"{pc['failed']} failed",
                 highlight=False,
             )
+            if int(j.get("frames") or 1) > 1:  # each frame gathers once its own photons are traced
+                gathering = int(j.get("frames_gathering") or 0)
+                out.print(
+                    f"  frames: {gathering}/{j['frames']} gathering (their photons traced), {j['frames'] - gathering} tracing photons",
+                    highlight=False,
+                )
         if j.get("require_tags"):
             out.print(f"  requires worker tags: {','.join(j['require_tags'])}", highlight=False)
         if j.get("suspended"):

@@ -176,6 +176,11 @@ class Job(BaseModel):
     frame_step: int = Field(default=1, description="frames between two of its frames (scene frame numbers)")
     frame_tiles: int = Field(default=0, description="tiles per frame (sequences; 0 for a still, whose tiles are the frame's)")
     frames_done: int = Field(default=0, description="frames assembled: their image and preview exist (sequences)")
+    frames_gathering: int = Field(
+        default=0,
+        description="photon-mapping sequences: frames whose photon tasks are all done, so their gather tiles are claimable "
+        "(the others are still tracing photons; each frame waits for its own photons only)",
+    )
     bvh_builds: int = Field(
         default=0, description="BVH builds the workers made for it (one per worker when only the camera or materials move)"
     )
@@ -280,6 +285,7 @@ class ErrorBody(BaseModel):
 
 
 class FrameState(str, Enum):
+    photons = "photons"  # a photon-mapping sequence's frame whose photon tasks are not all done (its tiles wait)
     queued = "queued"
     rendering = "rendering"
     assembling = "assembling"

@@ -64,7 +64,10 @@ def test_a_photon_sequence_renders_each_frame_with_its_own_photon_map(shared_far
     assert job["stage"] == "gather" and job["photon_counts"]["done"] == 4 and job["frames_done"] == 2
     tasks = job["photon_tasks"]
     assert [(t["frame_index"], t["pass_index"], t["chunk"]) for t in tasks] == [(0, 0, 0), (0, 0, 1), (1, 0, 0), (1, 0, 1)]
-    assert min(t["started_at"] for t in job["tiles"]) >= max(t["finished_at"] for t in tasks), "gathers wait on the photons"
+    for i in (0, 1):  # each frame's gathers wait on that frame's photons (not on the other frame's)
+        frame_tasks = [t for t in tasks if t["frame_index"] == i]
+        assert min(t["started_at"] for t in job["tiles"][4 * i : 4 * i + 4]) >= max(t["finished_at"] for t in frame_tasks)
+    assert job["frames_gathering"] == 2
     # Each frame's map is stored apart and is that frame's photons (the frame's light, the frame's seed).
     names = sorted(p.name for p in (shared_farm.data / "jobs" / jid / "photons").iterdir())
     assert names == ["0-0.npy", "0-1.npy", "0.npy", "f1-0-0.npy", "f1-0-1.npy", "f1-0.npy"]
@@ -86,10 +89,49 @@ def test_a_photon_sequence_renders_each_frame_with_its_own_photon_map(shared_far
         assert_same_image(tmp_path / f"{k}.exr", ref[k])
     diff = np.abs(rgba_of(tmp_path / "1.exr")[..., :3] - rgba_of(tmp_path / "2.exr")[..., :3]).mean()
     assert diff > 0.01 * float(ref[1].rgba[..., :3].mean()), diff
-    # The job's events: every photon task's, then the stage change to the gather, then the tiles and frames.
-    kinds = [k for k, _ in client.events(jid, after="0-0")]
-    assert kinds.count("photon") == 8 and kinds.count("frame") >= 2
-    assert max(i for i, k in enumerate(kinds) if k == "photon") < kinds.index("stage") < kinds.index("tile")
+    # The job's events: a frame's photon tasks, then its stage change to the gather, then its tiles.
+    events = list(client.events(jid, after="0-0"))
+    kinds = [k for k, _ in events]
+    assert kinds.count("photon") == 8 and kinds.count("frame") >= 2 and kinds.count("stage") == 2
+    assert_each_frame_gathers_after_its_photons(events)
+
+
+def assert_each_frame_gathers_after_its_photons(events: list[tuple[str, dict]], tiles: int = 4, photon_tasks: int = 2) -> None:
+    """In the job's event log: no tile of a frame is claimed before that frame's photon tasks are all
+    done, and each frame's one `stage` event (to the gather) comes right when its last one is."""
+    done = [0, 0]
+    stages = []
+    for k, e in events:
+        if k == "photon" and e.get("state") == "done":
+            done[e["task"] // photon_tasks] += 1
+        elif k == "stage":
+            assert e["stage"] == "gather" and done[e["index"]] == photon_tasks, (e, done)
+            stages.append(e["index"])
+        elif k == "tile" and e.get("state") == "rendering":
+            assert done[e["tile"] // tiles] == photon_tasks, f"tile {e['tile']} claimed before its frame's photons: {done}"
+    assert sorted(stages) == [0, 1], stages
+
+
+def test_one_worker_gathers_frame_0_before_it_traces_frame_1s_photons(farm_factory, references, tmp_path):  # noqa: F811
+    """Frame 0's tiles are claimable once frame 0's photons are done: a lone worker claims them before frame
+    1's photon tasks are done (their queued entries went behind frame 0's tiles); the images are unchanged."""
+    d, ref = references
+    farm = farm_factory(workers=1)
+    jid = farm.client.submit(d)["id"]
+    job = farm.wait_job(jid)
+    assert job["state"] == "done" and job["frames_gathering"] == 2, job
+    events = list(farm.client.events(jid, after="0-0"))
+    assert_each_frame_gathers_after_its_photons(events)
+    order = [(k, e) for k, e in events if (k == "tile" and e.get("state") == "rendering") or (k == "photon" and e.get("state") == "done")]
+    first_frame_0_claim = next(i for i, (k, e) in enumerate(order) if k == "tile" and e["tile"] < 4)
+    frame_1_photons_done = max(i for i, (k, e) in enumerate(order) if k == "photon" and e["task"] >= 2)
+    assert first_frame_0_claim < frame_1_photons_done, order
+    # The task records say the same: a frame-0 tile started before frame 1's last photon task finished.
+    frame_1_finished = max(t["finished_at"] for t in job["photon_tasks"] if t["frame_index"] == 1)
+    assert min(t["started_at"] for t in job["tiles"][:4]) < frame_1_finished
+    for k in (1, 2):
+        farm.client.fetch_frame(jid, k, tmp_path / f"{k}.exr")
+        assert_same_image(tmp_path / f"{k}.exr", ref[k])
 
 
 def test_kill_9_mid_photon_task_of_a_sequence_loses_nothing(farm_factory, references, tmp_path):
@@ -106,6 +148,8 @@ def test_kill_9_mid_photon_task_of_a_sequence_loses_nothing(farm_factory, refere
     assert job["state"] == "done", job
     taken = job["photon_tasks"][task["index"]]
     assert taken["worker"] == "healthy" and taken["attempts"] == 2
+    assert job["frames_gathering"] == 2  # the taken-over task counted once toward its frame's gate
+    assert_each_frame_gathers_after_its_photons(list(farm.client.events(jid, after="0-0")))
     for k in (1, 2):
         farm.client.fetch_frame(jid, k, tmp_path / f"{k}.exr")
         assert_same_image(tmp_path / f"{k}.exr", ref[k])

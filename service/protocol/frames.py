@@ -43,6 +43,8 @@ def frame_state(counts: TileCounts, assembled: bool) -> FrameState:
         return FrameState.done if assembled else FrameState.assembling
     if counts.rendering:
         return FrameState.rendering
+    if counts.total and counts.waiting == counts.total:  # (a photon sequence's frame: its photons are being traced)
+        return FrameState.photons
     if counts.failed:
         return FrameState.failed
     if counts.cancelled:

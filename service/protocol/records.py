@@ -121,6 +121,7 @@ def job_from(h: dict, log: list[str], blocklist: list[str], tiles_hash: dict | N
         frame_step=int(h.get("frame_step") or 1),
         frame_tiles=int(h.get("frame_tiles") or 0),
         frames_done=int(h.get("frames_done") or 0),
+        frames_gathering=int(h.get("frames_gathering") or 0),
         bvh_builds=int(h.get("bvh_builds") or 0),
         bvh_refits=int(h.get("bvh_refits") or 0),
         frames_prepared=int(h.get("frames_prepared") or 0),

@@ -2,7 +2,7 @@
 
 Every change to the queue's state is one of these scripts, so that it is atomic
 and reports itself (an event on the job's stream) in the same step. Every script
-gets the key prefix as ``ARGV[1]``; the prelude (then ``lua/job_gates.lua`` and ``lua/frame_helpers.lua``) binds it (``P``), reads the Redis
+gets the key prefix as ``ARGV[1]``; the prelude (then ``lua/job_gates.lua``, ``lua/frame_helpers.lua`` and ``lua/photon_frames.lua``) binds it (``P``), reads the Redis
 clock once (``NOW``, ms) and defines the helpers the scripts share (key names,
 state changes, enqueueing, the queue's heartbeat ``touch``).
 
@@ -53,8 +53,9 @@ SCRIPT_NAMES = (
 )
 
 
-PRELUDES = ("prelude", "job_gates", "frame_helpers")
-"""The files every script starts with, in order (shared helpers, the job gates, a sequence's frames; no script of their own)."""
+PRELUDES = ("prelude", "job_gates", "frame_helpers", "photon_frames")
+"""The files every script starts with, in order (shared helpers, the job gates, a sequence's frames, a photon
+sequence's per-frame gate; no script of their own)."""
 
 INCLUDES = {"complete": ("task_completion",), "complete_batch": ("task_completion",)}
 """Helper files some scripts share, after the preludes (one task's completion: `complete` and `complete_batch`)."""

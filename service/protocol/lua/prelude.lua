@@ -214,11 +214,12 @@ local function open_kind(jid, kind)
   ring()
 end
 
--- A task of `kind` is done (once per task): the kinds after it count it off.
-local function prerequisite_done(jid, kind)
+-- A task of `kind` is done (once per task): the kinds after it count it off. `gated`: its frame's gate
+-- opens the tiles it unblocks (photon sequences: lua/photon_frames.lua), the count is only kept.
+local function prerequisite_done(jid, kind, gated)
   local jk = jkey(jid)
   for _, d in ipairs(KINDS) do
-    if redis.call('HGET', jk, 'after:' .. d) == kind and redis.call('HINCRBY', jk, 'deps:' .. d, -1) == 0 then
+    if redis.call('HGET', jk, 'after:' .. d) == kind and redis.call('HINCRBY', jk, 'deps:' .. d, -1) == 0 and not gated then
       open_kind(jid, d)
     end
   end

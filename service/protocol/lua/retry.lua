@@ -26,7 +26,7 @@ for _, kind in ipairs(KINDS) do
     if redis.call('HGET', tk, 's:' .. n) ~= 'done' then
       redis.call('HSET', tk, 'a:' .. n, 0)
       redis.call('HDEL', tk, 'e:' .. n, 'fw:' .. n)
-      if waits > 0 then
+      if task_waits(jid, kind, n, waits) then  -- (a photon sequence's tile: its frame's photons)
         task_state(jid, kind, n, 'waiting')
       else
         enqueue(jid, kind, n, sk)

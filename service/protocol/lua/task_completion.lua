@@ -33,7 +33,7 @@ local function complete_task(jid, kind, n, fence, worker, seconds_raw, ttl, boun
   end
   local done, total = tonumber(redis.call('HGET', jk, cfield(kind, 'done'))), total_of(jid, kind)
   emit(jid, kind, ev(kind, n, {state = 'done', worker = worker, seconds = seconds, done = done, total = total}))
-  prerequisite_done(jid, kind)
+  prerequisite_done(jid, kind, kind == 'photon' and photon_frame_done(jid, n))  -- (a sequence's frame opens alone)
   -- A sequence (service/protocol/frames.py): the completion that makes a frame's last tile done says so, once.
   local frame_status = frame_completed(jid, kind, tonumber(n))
   local finished = true
