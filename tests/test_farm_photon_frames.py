@@ -6,15 +6,20 @@ frame alone (`scene_at`: its lights, its seed). A worker killed with -9 mid phot
 
 from __future__ import annotations
 
+import json
 import os
 import signal
+import time
 
 import numpy as np
 import pytest
-from farm_fixtures import assert_same_image, exr_channels, farm_factory, shared_farm, tiny_scene  # noqa: F401
+from farm_fixtures import assert_same_image, exr_channels, farm_factory, redis_server, shared_farm, tiny_scene  # noqa: F401
+from live_workers import heartbeating
 from test_farm_photon import FAULTY_ENV, wait_photon_task
 
+from service.protocol.frames import frame_infos
 from service.protocol.photons import PHOTON_DTYPE, photons_from_bytes
+from service.protocol.queue import Queue, Stage, connect
 from service.scene import validate_scene
 from service.scene.timeline import scene_at
 from worker.render import SceneRenderer, render_frame
@@ -167,3 +172,81 @@ def test_a_photon_sequences_tasks_count_its_photon_tasks_against_max_tasks():
         "integrator.photon_tasks: 2 frame(s) × (4 tiles + 1 passes × 2 photon tasks) = 12 tasks exceed the limit max_tasks=11 "
         "(fewer photon tasks or passes, or fewer frames a job)"
     ]
+
+
+# --- queue level: the per-frame gate against a real redis-server ---------------------------
+
+# 2 frames of 2 tiles, 1 pass of 2 photon tasks a frame: photon tasks 0-1 are frame 0's, 2-3 frame 1's.
+SEQ_FIELDS = {"name": "s", "scene_sha256": "x", "width": 32, "height": 16, "spp": 1, "tile_size": 16, "photon_chunks": 2,
+              "photon_passes": 1, "frames": 2, "frame_start": 1, "frame_step": 1, "frame_tiles": 2}
+
+
+@pytest.fixture
+def queue(redis_server):  # noqa: F811
+    q = Queue(connect(redis_server.url), lease_seconds=0.3, max_attempts=2, blocklist_failures=3)
+    yield q
+    q.r.close()
+
+
+def sequence_job(q: Queue, jid: str) -> None:
+    stages = [Stage("photon", 4, "photons"), Stage("tile", 4, "gather", after="photon")]
+    q.submit(jid, priority=50, fields=SEQ_FIELDS, stages=stages)
+
+
+def frame_states(q: Queue, jid: str) -> list[str]:
+    return [f.state.value for f in frame_infos(q.get_job(jid), q.tiles_hash(jid), q.frame_marks(jid))]
+
+
+def test_a_frames_tiles_are_claimed_once_its_own_photons_are_done(queue):
+    sequence_job(queue, "seq00")
+    assert frame_states(queue, "seq00") == ["photons", "photons"]
+    done = []
+    for n in (0, 1):
+        t = queue.claim("w")[0]
+        assert (t.kind, t.tile) == ("photon", n)
+        done.append(queue.complete(t.job, t.tile, t.fence, "w", 0.1, kind="photon")[0])
+        assert queue.complete(t.job, t.tile, t.fence, "w", 0.1, kind="photon")[0] == "duplicate"  # counted once
+    job = queue.get_job("seq00")
+    assert done == ["ok", "ok"] and job.frames_gathering == 1 and job.stage == "gather"
+    assert job.counts.queued == 2 and job.counts.waiting == 2, "frame 0's tiles are queued, frame 1's wait"
+    assert frame_states(queue, "seq00") == ["queued", "photons"]
+    # Frame 1's photon tasks were queued first, and went behind frame 0's tiles when frame 0 opened.
+    order = [(t.kind, t.tile) for t in (queue.claim("w")[0] for _ in range(4))]
+    assert order == [("tile", 0), ("tile", 1), ("photon", 2), ("photon", 3)], order
+    assert queue.claim("w")[0] is None, "frame 1's tiles wait for its photons"
+    stages = [json.loads(f["data"]) for _, f in queue.r.xrange("clfarm:job:seq00:events") if f["type"] == "stage"]
+    assert [(e["stage"], e["index"], e["frame"], e["tasks"]) for e in stages] == [("gather", 0, 1, 2)]
+
+
+def test_the_frame_gate_survives_takeovers_failures_and_retry(queue):
+    queue.heartbeat("w-old", {"host": "test"})
+    sequence_job(queue, "seq01")
+    old = queue.claim("w-old")[0]
+    assert (old.kind, old.tile) == ("photon", 0)
+    with heartbeating(queue, "w-new"):
+        time.sleep(0.4)  # w-old goes silent: its photon task is taken over (a re-lease)
+        new = queue.claim("w-new")[0]
+        assert (new.kind, new.tile, new.attempt) == ("photon", 0, 2)
+        assert queue.complete("seq01", 0, old.fence, "w-old", 1.0, kind="photon")[0] == "stale"
+        assert queue.complete("seq01", 0, new.fence, "w-new", 1.0, kind="photon")[0] == "ok"
+        assert queue.get_job("seq01").frames_gathering == 0, "one of frame 0's two photon tasks is done"
+        p1 = queue.claim("w-new")[0]
+        assert queue.complete("seq01", p1.tile, p1.fence, "w-new", 1.0, kind="photon")[0] == "ok"
+        tile = queue.claim("w-new")[0]
+        assert (tile.kind, tile.tile) == ("tile", 0)
+        assert queue.complete("seq01", 0, tile.fence, "w-new", 1.0)[0] == "ok"
+        # Frame 1's photon task 2 fails on each attempt: the job fails, both frames' unfinished tiles end with it.
+        held = [queue.claim("w-new")[0] for _ in range(2)]
+        assert [(t.kind, t.tile) for t in held] == [("tile", 1), ("photon", 2)]
+        assert queue.fail("w-new", held[1], "kernel crash", []) == "requeued"  # (behind photon task 3)
+        retried = [queue.claim("w-new")[0] for _ in range(2)]
+        assert [(t.kind, t.tile, t.attempt) for t in retried] == [("photon", 3, 1), ("photon", 2, 2)]
+        assert queue.fail("w-new", retried[1], "kernel crash", []) == "failed"
+    job = queue.get_job("seq01")
+    assert job.state == "failed" and job.error.startswith("photon task 2 failed after 2 attempts"), job.error
+    assert [t.state.value for t in job.tiles] == ["done", "cancelled", "cancelled", "cancelled"]
+    # Retry: frame 0's photons are done, so its tile is queued at once; frame 1's wait for photon task 2.
+    assert queue.retry("seq01")[0] == "ok"
+    job = queue.get_job("seq01")
+    assert [t.state.value for t in job.tiles] == ["done", "queued", "waiting", "waiting"] and job.frames_gathering == 1
+    assert frame_states(queue, "seq01") == ["rendering", "photons"]  # (frame 0: one tile done)
