@@ -2695,6 +2695,7 @@ components:
     FrameState:
       type: string
       enum:
+      - photons
       - queued
       - rendering
       - assembling
@@ -2940,6 +2941,12 @@ components:
           type: integer
           title: Frames Done
           description: 'frames assembled: their image and preview exist (sequences)'
+          default: 0
+        frames_gathering:
+          type: integer
+          title: Frames Gathering
+          description: 'photon-mapping sequences: frames whose photon tasks are all done, so their gather tiles are claimable
+            (the others are still tracing photons; each frame waits for its own photons only)'
           default: 0
         bvh_builds:
           type: integer

@@ -223,9 +223,9 @@ class Submission:
 
 def stages_of(scene: Scene, n_tiles: int, fields: dict, n_frames: int = 1) -> tuple[list[Stage], int]:
     """The job's task kinds: a photon job's gather tiles wait on its frames x passes x photon_tasks photon
-    tasks (each frame's passes are maps of their own: service/protocol/photons.py numbers them). Every
-    gather tile waits on every photon task (the queue's dependencies are per kind): a sequence's first
-    frame gathers once the last frame's photons are traced."""
+    tasks (each frame's passes are maps of their own: service/protocol/photons.py numbers them). A
+    sequence's frame gathers once its own photon tasks are done (the queue's per-frame gate,
+    lua/photon_frames.lua, reads ``photon_passes`` and ``photon_chunks`` set here)."""
     integ = scene.integrator
     if integ.type != "photon":
         return [Stage("tile", n_tiles, JobStage.tiles.value)], 0

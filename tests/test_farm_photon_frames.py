@@ -177,8 +177,20 @@ def test_a_photon_sequences_tasks_count_its_photon_tasks_against_max_tasks():
 # --- queue level: the per-frame gate against a real redis-server ---------------------------
 
 # 2 frames of 2 tiles, 1 pass of 2 photon tasks a frame: photon tasks 0-1 are frame 0's, 2-3 frame 1's.
-SEQ_FIELDS = {"name": "s", "scene_sha256": "x", "width": 32, "height": 16, "spp": 1, "tile_size": 16, "photon_chunks": 2,
-              "photon_passes": 1, "frames": 2, "frame_start": 1, "frame_step": 1, "frame_tiles": 2}
+SEQ_FIELDS = {
+    "name": "s",
+    "scene_sha256": "x",
+    "width": 32,
+    "height": 16,
+    "spp": 1,
+    "tile_size": 16,
+    "photon_chunks": 2,
+    "photon_passes": 1,
+    "frames": 2,
+    "frame_start": 1,
+    "frame_step": 1,
+    "frame_tiles": 2,
+}
 
 
 @pytest.fixture

@@ -2,9 +2,9 @@
 
 Every change to the queue's state is one of these scripts, so that it is atomic
 and reports itself (an event on the job's stream) in the same step. Every script
-gets the key prefix as ``ARGV[1]``; the prelude (then ``lua/job_gates.lua``, ``lua/frame_helpers.lua`` and ``lua/photon_frames.lua``) binds it (``P``), reads the Redis
-clock once (``NOW``, ms) and defines the helpers the scripts share (key names,
-state changes, enqueueing, the queue's heartbeat ``touch``).
+gets the key prefix as ``ARGV[1]``; the prelude (then ``lua/job_gates.lua``, ``lua/frame_helpers.lua``
+and ``lua/photon_frames.lua``) binds it (``P``), reads the Redis clock once (``NOW``, ms) and defines
+the helpers the scripts share (key names, state changes, enqueueing, the queue's heartbeat ``touch``).
 
 *All or nothing*: Redis does not undo a script that fails half-way, so every
 script checks its inputs (numbers finite, counts whole) before its first

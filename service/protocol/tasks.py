@@ -27,7 +27,10 @@ completion script that marks a K task done decrements it, and the one that
 takes it to 0 enqueues every waiting D task in the same atomic step and
 moves the job's ``stage`` on (event ``stage``). A duplicate completion is
 answered before the counter is touched, so it counts each task once; retry
-puts unfinished D tasks back to ``waiting`` while ``deps:D`` > 0.
+puts unfinished D tasks back to ``waiting`` while ``deps:D`` > 0. A photon
+sequence's tiles have a gate per frame instead (``lua/photon_frames.lua``):
+frame i's tiles open when its own photon tasks are done (``pd:<i>`` in the
+job's ``:frames`` hash), and wait again after a retry only while it is short.
 """
 
 from __future__ import annotations

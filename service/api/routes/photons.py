@@ -2,7 +2,7 @@
 
 A photon job runs ``passes × photon_tasks`` photon tasks first (task
 ``pass * photon_tasks + chunk``); its gather tiles wait in the queue until
-every one is done. A worker uploads a task's photons with
+every one is done (a sequence's frame: until its own frame's are). A worker uploads a task's photons with
 ``PUT /v1/jobs/{id}/photons/{pass}/{chunk}.npy?fence=F&worker=W&seconds=S``:
 exactly as a tile upload, the fence and the claimant are checked (409 once the
 task was taken over, or for a worker that did not claim it), the body is validated (a 1-D ``.npy`` of the photon dtype, finite, no
