@@ -14,6 +14,7 @@ import time
 import numpy as np
 import pytest
 from farm_fixtures import assert_same_image, exr_channels, farm_factory, redis_server, shared_farm, tiny_scene  # noqa: F401
+from inprocess_cli import clfarm_in_process
 from live_workers import heartbeating
 from test_farm_photon import FAULTY_ENV, wait_photon_task
 
@@ -137,6 +138,8 @@ def test_one_worker_gathers_frame_0_before_it_traces_frame_1s_photons(farm_facto
     for k in (1, 2):
         farm.client.fetch_frame(jid, k, tmp_path / f"{k}.exr")
         assert_same_image(tmp_path / f"{k}.exr", ref[k])
+    st = clfarm_in_process("status", jid, env={"CLFARM_URL": farm.url})
+    assert st.exit_code == 0 and "frames: 2/2 gathering (their photons traced), 0 tracing photons" in st.stdout, st.stdout
 
 
 def test_kill_9_mid_photon_task_of_a_sequence_loses_nothing(farm_factory, references, tmp_path):
@@ -262,3 +265,5 @@ def test_the_frame_gate_survives_takeovers_failures_and_retry(queue):
     job = queue.get_job("seq01")
     assert [t.state.value for t in job.tiles] == ["done", "queued", "waiting", "waiting"] and job.frames_gathering == 1
     assert frame_states(queue, "seq01") == ["rendering", "photons"]  # (frame 0: one tile done)
+    order = [(t.kind, t.tile) for t in (queue.claim("w-new")[0] for _ in range(3))]
+    assert order == [("tile", 1), ("photon", 2), ("photon", 3)], "frame 0's tile before frame 1's photons"

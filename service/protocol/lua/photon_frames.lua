@@ -22,22 +22,11 @@ local function task_waits(jid, kind, n, waits)
   return tonumber(redis.call('HGET', jkey(jid) .. ':frames', 'pd:' .. i) or '0') < g
 end
 
--- Frame i's photons are all traced: its waiting tiles are enqueued, and the later frames' photon tasks
--- that no worker has read yet go behind them (a stream is FIFO: the farm finishes frame i before it
--- traces further ahead; a photon task keeps its ticket). The job's stage is the gather from its first
--- open frame on; `frames_gathering` counts the open frames.
-local function open_frame(jid, i, g)
-  local jk, ft = jkey(jid), frame_tiles_of(jid)
-  local sk = ensure_band(redis.call('HGET', jk, 'priority'))
-  local tk, ptk = tkey(jid, 'tile'), tkey(jid, 'photon')
-  local count = 0
-  for m = i * ft, i * ft + ft - 1 do
-    if redis.call('HGET', tk, 's:' .. m) == 'waiting' then
-      enqueue(jid, 'tile', m, sk)
-      count = count + 1
-    end
-  end
-  for n = (i + 1) * g, total_of(jid, 'photon') - 1 do
+-- The queued photon tasks from task `from` on that no worker has read yet go to the back of their
+-- stream, in task order (same ticket): behind the tiles just enqueued (a stream is FIFO).
+local function photons_behind(jid, from)
+  local ptk = tkey(jid, 'photon')
+  for n = from, total_of(jid, 'photon') - 1 do
     local id, psk = redis.call('HGET', ptk, 'x:' .. n), redis.call('HGET', ptk, 'xs:' .. n)
     if redis.call('HGET', ptk, 's:' .. n) == 'queued' and id and psk
         and #redis.call('XPENDING', psk, 'workers', id, id, 1) == 0 and redis.call('XDEL', psk, id) == 1 then
@@ -45,6 +34,23 @@ local function open_frame(jid, i, g)
       redis.call('HSET', ptk, 'x:' .. n, nid)
     end
   end
+end
+
+-- Frame i's photons are all traced: its waiting tiles are enqueued, and the later frames' photon tasks
+-- go behind them (the farm finishes frame i before it traces further ahead). The job's stage is the
+-- gather from its first open frame on; `frames_gathering` counts the open frames.
+local function open_frame(jid, i, g)
+  local jk, ft = jkey(jid), frame_tiles_of(jid)
+  local sk = ensure_band(redis.call('HGET', jk, 'priority'))
+  local tk = tkey(jid, 'tile')
+  local count = 0
+  for m = i * ft, i * ft + ft - 1 do
+    if redis.call('HGET', tk, 's:' .. m) == 'waiting' then
+      enqueue(jid, 'tile', m, sk)
+      count = count + 1
+    end
+  end
+  photons_behind(jid, (i + 1) * g)
   local stage = redis.call('HGET', jk, 'label:tile') or 'tile'
   redis.call('HSET', jk, 'stage', stage)
   local open = redis.call('HINCRBY', jk, 'frames_gathering', 1)

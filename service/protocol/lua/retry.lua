@@ -35,6 +35,8 @@ for _, kind in ipairs(KINDS) do
     end
   end
 end
+-- A photon sequence: the open frames' tiles go before the photons still to trace (as open_frame has it).
+if photon_gate_of(jid) > 0 then photons_behind(jid, 0) end
 -- Nothing left to render (the frame failed to assemble: a full disk, say): the job assembles again, as
 -- the completion of its last task had it do (lua/task_completion.lua); it stayed queued for ever before.
 local finished = true
