@@ -267,3 +267,32 @@ def test_the_frame_gate_survives_takeovers_failures_and_retry(queue):
     assert frame_states(queue, "seq01") == ["rendering", "photons"]  # (frame 0: one tile done)
     order = [(t.kind, t.tile) for t in (queue.claim("w-new")[0] for _ in range(3))]
     assert order == [("tile", 1), ("photon", 2), ("photon", 3)], "frame 0's tile before frame 1's photons"
+
+
+def test_retry_frame_of_a_frame_whose_photons_failed_traces_them_first(queue):
+    queue.heartbeat("w", {"host": "test"})
+    sequence_job(queue, "seq02")
+    for kind, n in [("photon", 0), ("photon", 1), ("tile", 0), ("tile", 1)]:  # frame 0 (frame 1's photons went behind)
+        t = queue.claim("w")[0]
+        assert (t.kind, t.tile) == (kind, n)
+        queue.complete("seq02", n, t.fence, "w", 0.1, kind=kind)
+    p2 = queue.claim("w")[0]
+    assert (p2.kind, p2.tile) == ("photon", 2) and queue.fail("w", p2, "crash", []) == "requeued"
+    p3, p2 = queue.claim("w")[0], queue.claim("w")[0]
+    assert (p3.tile, p2.tile) == (3, 2) and queue.fail("w", p2, "crash", []) == "failed"
+    assert queue.get_job("seq02").state == "failed"
+    assert queue.retry_frame("seq02", 1)[0] == "ok"
+    job = queue.get_job("seq02")
+    assert job.state == "queued" and [t.state.value for t in job.tiles[2:]] == ["waiting", "waiting"]
+    assert [t.state.value for t in job.photon_tasks[2:]] == ["queued", "queued"]
+    for n in (2, 3):
+        t = queue.claim("w")[0]
+        assert (t.kind, t.tile) == ("photon", n), "the frame's tiles wait for its photons"
+        queue.complete("seq02", n, t.fence, "w", 0.1, kind="photon")
+        assert queue.get_job("seq02").state == "running", "the job is not back to failed while the frame's tiles wait"
+    outcomes = []
+    for m in (2, 3):
+        t = queue.claim("w")[0]
+        assert (t.kind, t.tile) == ("tile", m)
+        outcomes.append(queue.complete("seq02", m, t.fence, "w", 0.1)[0])
+    assert outcomes == ["ok", "finalize"], "every task done: the job assembles"

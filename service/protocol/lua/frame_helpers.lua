@@ -31,7 +31,9 @@ local function frame_resume(jid)
   local jk = jkey(jid)
   local back = redis.call('HGET', jk, 'resume_state')
   if not back then return end
-  if tonumber(redis.call('HGET', jk, 'n_queued') or '0') > 0 or tonumber(redis.call('HGET', jk, 'n_rendering') or '0') > 0 then return end
+  for _, f in ipairs({'n_queued', 'n_rendering', 'n_waiting', 'photon_n_queued', 'photon_n_rendering'}) do
+    if tonumber(redis.call('HGET', jk, f) or '0') > 0 then return end  -- (a photon frame's tiles wait on its photons)
+  end
   redis.call('HDEL', jk, 'resume_state')
   set_state(jid, back)
 end

@@ -20,11 +20,20 @@ set_state(jid, 'queued')
 local sk = ensure_band(redis.call('HGET', jk, 'priority'))
 local tk = tkey(jid, 'tile')
 local count = 0
+-- A photon sequence's frame: its unfinished photon tasks go again, and its tiles wait for them (photon_frames.lua).
+local g, ptk = photon_gate_of(jid), tkey(jid, 'photon')
+for n = i * g, i * g + g - 1 do
+  if redis.call('HGET', ptk, 's:' .. n) ~= 'done' then
+    redis.call('HSET', ptk, 'a:' .. n, 0)
+    redis.call('HDEL', ptk, 'e:' .. n, 'fw:' .. n)
+    enqueue(jid, 'photon', n, sk)
+  end
+end
 for m = i * ft, i * ft + ft - 1 do
   if whole or redis.call('HGET', tk, 's:' .. m) ~= 'done' then
     redis.call('HSET', tk, 'a:' .. m, 0)
     redis.call('HDEL', tk, 'e:' .. m, 'fw:' .. m)
-    enqueue(jid, 'tile', m, sk)
+    if g > 0 and task_waits(jid, 'tile', m, 0) then task_state(jid, 'tile', m, 'waiting') else enqueue(jid, 'tile', m, sk) end
     count = count + 1
   end
 end
