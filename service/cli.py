@@ -314,7 +314,13 @@ def _watch(client, job_id: str, quiet: bool = False) -> dict:
                 photon_bar(data["done"], data["total"])
             elif kind == "stage":
                 bar.update(task, description=f"{job_id} {data['stage']}")
-                if not quiet and data["stage"] == "gather":
+                if not quiet and data["stage"] == "gather" and "index" in data:  # a photon sequence: one frame's photons
+                    bar.console.print(
+                        f"frame {data['frame']}: its photons are traced, its gather tiles start "
+                        f"({data['frames_gathering']}/{data['frames']} frames gathering)",
+                        highlight=False,
+                    )
+                elif not quiet and data["stage"] == "gather":
                     bar.console.print("photon pass done: the gather tiles start", highlight=False)
             elif kind == "state":
                 bar.update(task, description=f"{job_id} {data['state']}")
