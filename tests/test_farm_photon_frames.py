@@ -296,3 +296,17 @@ def test_retry_frame_of_a_frame_whose_photons_failed_traces_them_first(queue):
         assert (t.kind, t.tile) == ("tile", m)
         outcomes.append(queue.complete("seq02", m, t.fence, "w", 0.1)[0])
     assert outcomes == ["ok", "finalize"], "every task done: the job assembles"
+
+
+def test_a_job_whose_photons_were_not_counted_per_frame_opens_at_the_last(queue):
+    """A job submitted before the per-frame gate (its first photon task done then, uncounted) is not
+    stranded: the last photon task's completion opens every tile still waiting (the per-kind gate)."""
+    sequence_job(queue, "seq03")
+    tasks = [queue.claim("w")[0] for _ in range(4)]
+    queue.complete("seq03", 0, tasks[0].fence, "w", 0.1, kind="photon")
+    queue.r.hdel("clfarm:job:seq03:frames", "pd:0")  # as if done before the gate existed
+    for t in tasks[1:]:
+        queue.complete("seq03", t.tile, t.fence, "w", 0.1, kind="photon")
+    job = queue.get_job("seq03")
+    assert job.counts.queued == 4 and job.counts.waiting == 0 and job.stage == "gather"
+    assert sorted(t.tile for t in (queue.claim("w")[0] for _ in range(4))) == [0, 1, 2, 3]

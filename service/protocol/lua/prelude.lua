@@ -215,11 +215,14 @@ local function open_kind(jid, kind)
 end
 
 -- A task of `kind` is done (once per task): the kinds after it count it off. `gated`: its frame's gate
--- opens the tiles it unblocks (photon sequences: lua/photon_frames.lua), the count is only kept.
+-- opens the tiles it unblocks (photon sequences: lua/photon_frames.lua), the count is only kept; at 0
+-- the kind opens all the same if tasks still wait (a job whose frames were not counted: one submitted
+-- before the per-frame gate, its first photon tasks done before it).
 local function prerequisite_done(jid, kind, gated)
   local jk = jkey(jid)
   for _, d in ipairs(KINDS) do
-    if redis.call('HGET', jk, 'after:' .. d) == kind and redis.call('HINCRBY', jk, 'deps:' .. d, -1) == 0 and not gated then
+    if redis.call('HGET', jk, 'after:' .. d) == kind and redis.call('HINCRBY', jk, 'deps:' .. d, -1) == 0
+        and (not gated or tonumber(redis.call('HGET', jk, cfield(d, 'waiting')) or '0') > 0) then
       open_kind(jid, d)
     end
   end
