@@ -315,7 +315,13 @@ def _watch(client, job_id: str, quiet: bool = False) -> dict:
                 photon_bar(data["done"], data["total"])
             elif kind == "stage":
                 bar.update(task, description=f"{job_id} {data['stage']}")
-                if not quiet and data["stage"] == "gather":
+                if not quiet and data["stage"] == "gather" and "index" in data:  # a photon sequence: one frame's photons
+                    bar.console.print(
+                        f"frame {data['frame']}: its photons are traced, its gather tiles start "
+                        f"({data['frames_gathering']}/{data['frames']} frames gathering)",
+                        highlight=False,
+                    )
+                elif not quiet and data["stage"] == "gather":
                     bar.console.print("photon pass done: the gather tiles start", highlight=False)
             elif kind == "state":
                 bar.update(task, description=f"{job_id} {data['state']}")
@@ -463,6 +469,12 @@ def status(
                 f"{pc['failed']} failed",
                 highlight=False,
             )
+            if int(j.get("frames") or 1) > 1:  # each frame gathers once its own photons are traced
+                gathering = int(j.get("frames_gathering") or 0)
+                out.print(
+                    f"  frames: {gathering}/{j['frames']} gathering (their photons traced), {j['frames'] - gathering} tracing photons",
+                    highlight=False,
+                )
         if j.get("require_tags"):
             out.print(f"  requires worker tags: {','.join(j['require_tags'])}", highlight=False)
         if j.get("suspended"):

@@ -26,7 +26,7 @@ for _, kind in ipairs(KINDS) do
     if redis.call('HGET', tk, 's:' .. n) ~= 'done' then
       redis.call('HSET', tk, 'a:' .. n, 0)
       redis.call('HDEL', tk, 'e:' .. n, 'fw:' .. n)
-      if waits > 0 then
+      if task_waits(jid, kind, n, waits) then  -- (a photon sequence's tile: its frame's photons)
         task_state(jid, kind, n, 'waiting')
       else
         enqueue(jid, kind, n, sk)
@@ -35,6 +35,8 @@ for _, kind in ipairs(KINDS) do
     end
   end
 end
+-- A photon sequence: the open frames' tiles go before the photons still to trace (as open_frame has it).
+if photon_gate_of(jid) > 0 then photons_behind(jid, 0) end
 -- Nothing left to render (the frame failed to assemble: a full disk, say): the job assembles again, as
 -- the completion of its last task had it do (lua/task_completion.lua); it stayed queued for ever before.
 local finished = true
