@@ -26,7 +26,8 @@ integrator. This module places the rest:
   hold a turned v, and their checkerboards read a turned copy of the material), each
   with ``to_world`` as a matrix step and ``flip_normals``; the shape's BSDF
   (a shape without one gets Mitsuba's default: one-sided diffuse 0.5, black on an emitter) and an
-  ``area`` emitter as the shape's one-sided ``emission`` (a bitmap ``radiance``: ``emission_texture``).
+  ``area`` emitter as the shape's one-sided ``emission`` (a bitmap or checkerboard ``radiance``:
+  ``emission_texture``; a checkerboard's colours over 1 held by a grey emission, `emission_checkerboard`).
 * emitters ``point``, ``constant``, ``spot`` (Mitsuba's falloff is clfarm's),
   ``directional``, ``envmap`` (an EXR/HDR image with ``scale`` and to_world's
   rotation; another format: its mean radiance, warning), ``sunsky`` (its sun
@@ -49,7 +50,7 @@ from . import mitsuba_uv
 from .errors import ImportRefused
 from .mitsuba_normals import rewritten, wound_against_normals
 from .mitsuba_objects import Obj, build
-from .mitsuba_plugins import VERTEX_COLOR, Context, bsdf, integrator, rfilter, rgb, texture
+from .mitsuba_plugins import VERTEX_COLOR, Context, bsdf, emission_checkerboard, integrator, rfilter, rgb, texture
 from .mitsuba_xml import read_scene
 from .result import Bounds, FileEntry, ImportResult, Options, apply_options, ensure_light, framing_camera
 from .sources import Source, confine
@@ -202,6 +203,14 @@ class _MitsubaImport:
                 # radiance, its rows placed as a bitmap reflectance's (the shape's v turned below)
                 out["emission"] = [1.0, 1.0, 1.0]
                 out["emission_texture"] = texture(glow, self.ctx)
+            elif glow is not None and glow.type == "checkerboard":
+                # bench/scene_fuzz.py round 7: refused before; a grey emission times colours in [0, 1] is Mitsuba's
+                # radiance, placed for Mitsuba's v (turned below on a shape whose v clfarm turns)
+                out["emission"], checker = emission_checkerboard(glow, self.ctx)
+                if checker:
+                    out["emission_texture"] = checker
+                if t == "sphere":
+                    self.ctx.warn(e, "a checkerboard radiance: clfarm's sphere parameterises (u, v) differently from Mitsuba's; the checks lie differently")
             else:
                 out["emission"] = rgb(e, "radiance", 1.0, self.ctx)
             if t in ("obj", "ply") and not obj.get("face_normals", False, ("boolean",)):
@@ -240,7 +249,8 @@ class _MitsubaImport:
             out["material"] = {"type": "diffuse", "reflectance": [grey] * 3, "two_sided": False}
         self._vertex_colors(obj, out, materials)
         bitmap = _bitmap_textured(out["material"], materials) or out.get("emission_texture", {}).get("type") == "image"
-        if t == "cube" and (bitmap or _anisotropic(out["material"], materials)):
+        procedural_glow = out.get("emission_texture", {}).get("type") == "checkerboard"
+        if t == "cube" and (bitmap or procedural_glow or _anisotropic(out["material"], materials)):
             # clfarm's box parameterises its faces otherwise: as Mitsuba's own cube mesh, its (u, v) (v turned for a
             # bitmap's rows, as a rectangle's) carry the picture and the anisotropy's tangent where Mitsuba puts them
             out.update(type="mesh", **mitsuba_cube_mesh(turn_v=bitmap))
@@ -274,6 +284,8 @@ class _MitsubaImport:
         if mitsuba_uv.turns_v(t, bitmap):
             # clfarm's v here is 1 - Mitsuba's: the checkerboards read the turned copy of the material
             out["material"] = mitsuba_uv.material_for_turned_shape(out["material"], materials, self.turned_materials)
+            if procedural_glow:
+                out["emission_texture"] = mitsuba_uv.turned_checkerboard(out["emission_texture"])
             if mitsuba_uv.inexact_mask(_surface_of(out["material"], materials)):
                 self.ctx.warn(
                     obj,

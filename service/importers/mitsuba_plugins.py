@@ -209,6 +209,25 @@ def texture(obj: Obj, ctx: Context) -> dict:
     )
 
 
+def emission_checkerboard(obj: Obj, ctx: Context) -> tuple[list[float], dict]:
+    """(emission, emission_texture) of a shape for a ``checkerboard`` area-emitter ``radiance``.
+
+    clfarm's checkerboard holds colours in [0, 1] and its ``emission_texture`` multiplies ``emission``: the
+    grey emission is the checkerboard's largest component s and the colours are Mitsuba's divided by s, so
+    their product is Mitsuba's radiance exactly (negative colours clamped to 0; colours above 1, which Mitsuba
+    3.9.1's RGB variants refuse, kept)."""
+    colors = [[max(v, 0.0) for v in rgb(obj, name, default, ctx)] for name, default in (("color0", 0.4), ("color1", 0.2))]
+    peak = max(max(c) for c in colors)
+    scale, offset = _uv_transform(obj, ctx)
+    if peak <= 0.0:
+        return [0.0, 0.0, 0.0], {}
+    out = {"type": "checkerboard", "color0": [v / peak for v in colors[0]], "color1": [v / peak for v in colors[1]]}
+    out.update(checks=[2, 2], scale=scale)
+    if offset != [0.0, 0.0]:
+        out["offset"] = offset  # for Mitsuba's own v, as `texture`'s checkerboard
+    return [peak] * 3, out
+
+
 # -- BSDFs -------------------------------------------------------------------------------------
 def _tint(obj: Obj, name: str, ctx: Context) -> list[float]:
     return [min(max(v, 0.0), 1.0) for v in rgb(obj, name, 1.0, ctx)]
