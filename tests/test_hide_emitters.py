@@ -93,3 +93,28 @@ def test_another_integrator_drops_hide_emitters_with_a_warning(tmp_path):
     assert result.scene["integrator"]["type"] == "photon" and "hide_emitters" not in result.scene["integrator"]
     assert any("hide_emitters dropped" in w for w in result.warnings)
     validate_scene(result.scene)
+
+
+def spheres_behind_a_lamp(hide: bool, behind: str = "sphere", lamp: str = "rectangle") -> str:
+    flag = f'<boolean name="hide_emitters" value="{"true" if hide else "false"}"/>'
+    return f"""<scene version="3.0.0">
+<integrator type="path">{flag}</integrator>
+<shape type="{lamp}"><emitter type="area"><rgb name="radiance" value="2"/></emitter></shape>
+<shape type="{behind}"><transform name="to_world"><translate z="-3"/></transform><bsdf type="dielectric"/></shape>
+</scene>"""
+
+
+def test_hide_emitters_with_an_emitter_and_a_sphere_warns_of_mitsubas_short_hits(tmp_path):
+    """Scene 7002 of bench/scene_fuzz.py: Mitsuba 3.9.1 places an analytic sphere's hit behind a hidden emitter short;
+    the importer says so, naming the integrator, the emitter's shape and the sphere by their lines."""
+    result = import_text(spheres_behind_a_lamp(True), tmp_path)
+    (warning,) = [w for w in result.warnings if "hide_emitters with" in w]
+    assert "s.xml line 2" in warning and '<shape type="rectangle"> (s.xml line 3)' in warning
+    assert '<shape type="sphere"> (s.xml line 4)' in warning and "short of the sphere" in warning
+    quiet = [
+        spheres_behind_a_lamp(False),  # the emitter is seen: Mitsuba's continuation is not taken
+        spheres_behind_a_lamp(True, behind="cube"),  # a mesh is placed right
+        spheres_behind_a_lamp(True, behind="rectangle", lamp="sphere"),  # an emitting sphere is skipped itself
+    ]
+    for xml in quiet:
+        assert not any("hide_emitters with" in w for w in import_text(xml, tmp_path).warnings), xml

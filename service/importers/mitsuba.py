@@ -122,6 +122,8 @@ class _MitsubaImport:
         sensors = [o for o in objects if o.tag == "sensor"]
         integ = [o for o in objects if o.tag == "integrator"]
         scene["integrator"] = integrator(integ[0] if integ else None, self.ctx, self.limits.max_depth)
+        if scene["integrator"].get("hide_emitters"):
+            self._warn_spheres_behind_hidden_emitters(integ[0], [o for o in objects if o.tag == "shape"], shapes)
         camera, film, sampler = self._sensor(sensors)
         scene["film"] = film
         scene["integrator"]["spp"] = int(sampler.number("sample_count", 4)) if sampler else 4
@@ -136,6 +138,22 @@ class _MitsubaImport:
         apply_options(scene, self.options, self.warnings)
         unread_properties(objects, self.ctx)
         return ImportResult(scene=scene, files=self.files, warnings=self.warnings)
+
+    def _warn_spheres_behind_hidden_emitters(self, integ: Obj, shape_objs: list[Obj], shapes: list[dict]) -> None:
+        """hide_emitters with an emitting shape and a sphere that does not emit: Mitsuba 3.9.1 may place that
+        sphere's hits short (bench/scene_fuzz.py round 7, scene 7002; docs/fuzz-references.md). Whether a camera
+        ray passes an emitter on its way to the sphere is not worked out: any such pair warns."""
+        emitting = [o for o, s in zip(shape_objs, shapes) if max(s.get("emission") or [0.0]) > 0.0]
+        spheres = [o for o, s in zip(shape_objs, shapes) if o.type == "sphere" and not max(s.get("emission") or [0.0]) > 0.0]
+        if not emitting or not spheres:
+            return
+        self.ctx.warn(
+            integ,
+            f"hide_emitters with an emitting shape ({emitting[0].label()}) and a sphere ({spheres[0].label()}): where a "
+            "camera ray passes a hidden emitter and then meets an analytic sphere, Mitsuba 3.9.1 places the hit short of "
+            "the sphere (at the camera ray's origin plus the distance measured from the emitter; meshes and rectangles "
+            "are placed right), clfarm where the ray meets it: such pixels differ (docs/fuzz-references.md, scene 7002)",
+        )
 
     # -- shapes ----------------------------------------------------------------------------
     def _shape(self, obj: Obj, materials: dict) -> dict:
