@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from service.importers import Options, import_path, write_imported
+from service.importers.errors import ImportRefused
 from service.scene import validate_scene
 from worker.assets import AssetSource
 from worker.render import render_frame
@@ -83,3 +84,13 @@ def test_mitsuba_renders_the_same_checks(tmp_path, shape):
     b = lambda a: a.reshape(4, 4, 4, 4, 3).mean(axis=(1, 3))  # noqa: E731
     rel = np.abs(b(ours) - b(theirs)).mean() / theirs.mean()
     assert rel < 0.03, rel
+
+
+def test_another_radiance_texture_is_refused_naming_the_plugin_field_and_line(tmp_path):
+    path = tmp_path / "other.xml"
+    text = xml("rectangle", "orthographic", 1).replace('type="checkerboard" name="radiance"', 'type="mesh_attribute" name="radiance"')
+    path.write_text(text)
+    with pytest.raises(ImportRefused) as refused:
+        import_path(path, options=Options())
+    message = str(refused.value)
+    assert '<texture type="mesh_attribute" name="radiance"> (other.xml line 8)' in message and "'radiance'" in message
