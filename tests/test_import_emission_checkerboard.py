@@ -3,9 +3,10 @@ round 7: it was refused, `a texture is not supported for 'radiance'`).
 
 Mitsuba's checkerboard is color0 where frac(2u) < ½ equals frac(2v) < ½ (2 × 2 checks of the unit square). Seen
 head-on by an orthographic camera a rectangle (v = (y + 1) / 2) shows color0 in the image's bottom-left quadrant; an
-OBJ quad (Mitsuba reads its v turned, clfarm turns the checkerboard) in the top-left. clfarm holds the radiance as a grey emission
-(the largest component) times colours in [0, 1] (Mitsuba 3.9.1's RGB variants refuse checkerboard colours over 1). Where Mitsuba is installed its own image of the same
-XML (rectangle, OBJ, a turned cube) agrees block by block."""
+OBJ quad (Mitsuba reads its v turned, clfarm turns the checkerboard) in the top-left. clfarm holds the radiance
+as a grey emission (the largest component) times colours in [0, 1] (Mitsuba 3.9.1's RGB variants refuse
+checkerboard colours over 1). Where Mitsuba is installed its own image of the same XML (rectangle, OBJ, a turned
+cube) agrees block by block."""
 
 from __future__ import annotations
 

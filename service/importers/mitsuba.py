@@ -143,8 +143,8 @@ class _MitsubaImport:
         """hide_emitters with an emitting shape and a sphere that does not emit: Mitsuba 3.9.1 may place that
         sphere's hits short (bench/scene_fuzz.py round 7, scene 7002; docs/fuzz-references.md). Whether a camera
         ray passes an emitter on its way to the sphere is not worked out: any such pair warns."""
-        emitting = [o for o, s in zip(shape_objs, shapes) if max(s.get("emission") or [0.0]) > 0.0]
-        spheres = [o for o, s in zip(shape_objs, shapes) if o.type == "sphere" and not max(s.get("emission") or [0.0]) > 0.0]
+        emitting = [o for o, s in zip(shape_objs, shapes, strict=True) if max(s.get("emission") or [0.0]) > 0.0]
+        spheres = [o for o, s in zip(shape_objs, shapes, strict=True) if o.type == "sphere" and not max(s.get("emission") or [0.0]) > 0.0]
         if not emitting or not spheres:
             return
         self.ctx.warn(
@@ -228,7 +228,11 @@ class _MitsubaImport:
                 if checker:
                     out["emission_texture"] = checker
                 if t == "sphere":
-                    self.ctx.warn(e, "a checkerboard radiance: clfarm's sphere parameterises (u, v) differently from Mitsuba's; the checks lie differently")
+                    self.ctx.warn(
+                        e,
+                        "a checkerboard radiance: clfarm's sphere parameterises (u, v) differently from Mitsuba's; "
+                        "the checks lie differently",
+                    )
             else:
                 out["emission"] = rgb(e, "radiance", 1.0, self.ctx)
             if t in ("obj", "ply") and not obj.get("face_normals", False, ("boolean",)):
