@@ -147,6 +147,7 @@ def test_lanczos_is_mitsubas(eval_filter):
             px = np.pi * xs
             with np.errstate(invalid="ignore", divide="ignore"):
                 expected = np.where(xs < 1e-4, 1.0, np.sin(px) * np.sin(px / lobes) / (px * px / lobes))
+        expected = np.where(xs < lobes, expected, 0.0)  # (Mitsuba's eval, and the film: zero past the radius)
         got = eval_filter(LanczosFilter(radius=float(lobes)), np.concatenate([xs, -xs]))
         np.testing.assert_allclose(got[: len(xs)], expected, atol=2e-6)
         np.testing.assert_allclose(got[len(xs) :], expected, atol=2e-6)  # even

@@ -93,7 +93,8 @@ def test_lua_task_states_are_the_enum():
     compared = literals(r"\b(?:s|ts)\s*[=~]=\s*'(\w+)'", lua) | literals(r"'s:' \.\. \w+\)\s*[=~]=\s*'(\w+)'", lua)
     compared |= literals(r"cfield\(\w+, '(\w+)'\)", lua) | literals(r"'n_(\w+)'", lua) | literals(r"\{state = '(\w+)'", lua)
     assert compared and compared <= TASK, compared - TASK
-    assert literals(r"'n_(\w+)'", lua) == TASK - {"waiting"}  # submit's zeroed counts: every state a tile starts from
+    submit = (LUA / "submit.lua").read_text()
+    assert literals(r"'n_(\w+)'", submit) == TASK - {"waiting"}  # submit's zeroed counts: every state a tile starts from
 
 
 def test_dashboard_states_are_the_enum():
