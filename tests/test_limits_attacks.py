@@ -10,12 +10,13 @@ import json
 import struct
 import subprocess
 import sys
-import zlib
 
 import httpx
 import pytest
 from farm_fixtures import REPO, start_farm, tiny_scene
 from gltf_builder import quad_builder
+
+from bench.asset_memory import zero_png  # (an 8-bit PNG of zeros of any size, a few hundred KB)
 
 TRANSFER = {"points": [[0, 1, 1, 1, 0], [1, 1, 1, 1, 0.5]]}
 
@@ -38,19 +39,6 @@ def peak_rss_mib(pid: int) -> float:
     with open(f"/proc/{pid}/status") as f:
         line = next(line for line in f if line.startswith("VmHWM:"))
     return int(line.split()[1]) / 1024
-
-
-def zero_png(width: int, height: int) -> bytes:
-    """An 8-bit RGB PNG of zeros: a few hundred KB that decode to width × height texels."""
-
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
-
-    z = zlib.compressobj(9)
-    row = b"\0" * (1 + 3 * width)
-    idat = b"".join(z.compress(row) for _ in range(height)) + z.flush()
-    head = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
-    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", head) + chunk(b"IDAT", idat) + chunk(b"IEND", b"")
 
 
 def test_checking_a_png_of_zeros_within_max_texture_texels_does_not_hold_its_decode(api_farm, http):

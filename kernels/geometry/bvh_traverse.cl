@@ -340,22 +340,17 @@ inline __attribute__((always_inline)) bool bvh_walk_step(__global const float* r
         if (kind == LEAF_TRI) {
             for (int i = 0; i < npk; ++i, pk += TRI_ROWS * GEOM_PACKET_W)
                 w->found |= tri_packet_closest(pk, w->R.o, w->R.d, w->R.dsc, &w->tcur, &w->hu, &w->hv, &w->prim);
-        } else if (kind == LEAF_PAR && npk == 1 && par_packet_single(pk)) {
-            // a wall (one parallelogram in all lanes): the scalar test, called from here (+4-6 %
-            // on camera rays over going through par_leaf_closest)
-            ParLeafHit h;
-            h.t = w->tcur;
-            h.found = 0;
-            par_single_closest(pk, w->R.o, w->R.d, w->R.dsc, &h);
-            if (h.found) {
-                w->found = 1;
-                w->tcur = h.t;
-                w->hu = h.u;
-                w->hv = h.v;
-                w->prim = h.prim;
-            }
         } else if (kind == LEAF_PAR) {
-            const ParLeafHit h = par_leaf_closest(pk, npk, w->R.o, w->R.d, w->R.dsc, w->tcur);
+            ParLeafHit h;
+            if (npk == 1 && par_packet_single(pk)) {
+                // a wall (one parallelogram in all lanes): the scalar test, called from here (+4-6 %
+                // on camera rays over going through par_leaf_closest)
+                h.t = w->tcur;
+                h.found = 0;
+                par_single_closest(pk, w->R.o, w->R.d, w->R.dsc, &h);
+            } else {
+                h = par_leaf_closest(pk, npk, w->R.o, w->R.d, w->R.dsc, w->tcur);
+            }
             if (h.found) {
                 w->found = 1;
                 w->tcur = h.t;
