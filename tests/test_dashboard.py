@@ -21,6 +21,8 @@ import httpx
 import pytest
 from farm_fixtures import start_farm, tiny_scene
 
+from service.jobs import FrameState
+
 CHROMIUM = "/usr/bin/chromium"
 CLIENT, WORKER = "dash-client-token", "dash-worker-token"
 
@@ -275,6 +277,11 @@ def test_tile_states_have_distinct_colours_and_each_its_own_rule():
     js = (static / "app.js").read_text()
     listed = re.search(r"const TILE_STATES = \[([^\]]*)\]", js)[1]
     assert all(f"'{s}'" in listed for s in tile_states), "the legend lists every tile state"
+    # the frame strip's badges: every frame state its own colour (a photon sequence's `photons` had none)
+    for s in (f.value for f in FrameState):
+        assert re.search(rf"\.badge\.s-{s}\s*\{{[^}}]*var\(--s-{s}\)", css), f"no .badge.s-{s} rule in its own colour"
+    frame_colours = [rgb[f.value] for f in FrameState]
+    assert all(math.dist(a, b) >= 40 for a, b in itertools.combinations(frame_colours, 2)), "two frame states look alike"
 
 
 def test_a_sequences_frame_strip_opens_a_frames_tile_map_and_plays(page, farm, rest, shots):
