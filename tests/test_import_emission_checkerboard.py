@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from image_blocks import blocks
 
 from service.importers import Options, import_path, write_imported
 from service.importers.errors import ImportRefused
@@ -82,8 +83,7 @@ def test_mitsuba_renders_the_same_checks(tmp_path, shape):
     path = scene_file(tmp_path, shape, "perspective", 64)
     theirs = np.array(mi.render(mi.load_file(str(path)))).astype(np.float64)[..., :3]
     ours = render_imported(path, tmp_path / "out")
-    b = lambda a: a.reshape(4, 4, 4, 4, 3).mean(axis=(1, 3))  # noqa: E731
-    rel = np.abs(b(ours) - b(theirs)).mean() / theirs.mean()
+    rel = np.abs(blocks(ours, 16) - blocks(theirs, 16)).mean() / theirs.mean()  # (4 x 4 blocks of the 64² image)
     assert rel < 0.03, rel
 
 
