@@ -164,7 +164,8 @@ def test_a_sequence_job_reports_its_frames_reused_and_prepared_and_its_bvh_work(
     assert job["bvh_builds"] >= 1 and job["bvh_builds"] + job["bvh_refits"] == 2, job
     assert job["prepare_seconds"] > 0.0
     deadline = time.monotonic() + 15  # the heartbeat reports the counters about once a second
-    while (worker := farm.client.workers()[0])["scene_reuses"] < 1 and time.monotonic() < deadline:
+    # (wait for both counters: a heartbeat sent between frame 2's reuse and frame 3's preparation carries 1 and 1)
+    while ((worker := farm.client.workers()[0])["scene_reuses"], worker["frames_prepared"]) < (1, 2) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert (worker["scene_reuses"], worker["frames_prepared"]) == (1, 2), worker
     assert worker["prepare_seconds"] >= job["prepare_seconds"] - 1e-6
