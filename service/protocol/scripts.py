@@ -37,6 +37,7 @@ SCRIPT_NAMES = (
     "retry",
     "delete",
     "recover",
+    "lost_records",
     "finish",
     "reopen",
     "abort",
@@ -90,6 +91,7 @@ class Scripts:
     retry: Script
     delete: Script
     recover: Script
+    lost_records: Script
     finish: Script
     reopen: Script
     abort: Script

@@ -90,23 +90,28 @@ end
 local result = nil
 -- In the grace after an outage of the queue, nothing is taken over (see touch).
 local takeovers = in_grace() and 0 or scan
-for _, b in ipairs(redis.call('ZREVRANGE', P .. ':bands', 0, -1)) do
-  local sk = band_key(b)
+local function claim_in(sk)
   for i = 1, takeovers do
     local ac = redis.call('XAUTOCLAIM', sk, 'workers', worker, lease_ms, '0-0', 'COUNT', 1)
     if #ac[2] == 0 or not ac[2][1] then break end
-    result = adopt(sk, ac[2][1], true)
-    if result then break end
+    local claimed = adopt(sk, ac[2][1], true)
+    if claimed then return claimed end
   end
-  if result then break end
   for i = 1, scan do
     local rd = redis.call('XREADGROUP', 'GROUP', 'workers', worker, 'COUNT', 1, 'STREAMS', sk, '>')
     if not rd then break end
-    result = adopt(sk, rd[1][2][1], false)
-    if result then break end
+    local claimed = adopt(sk, rd[1][2][1], false)
+    if claimed then return claimed end
   end
+  return nil
+end
+for _, b in ipairs(redis.call('ZREVRANGE', P .. ':bands', 0, -1)) do
+  local sk = band_key(b)
+  -- A band whose stream Redis evicted has nothing to claim (its jobs' tasks went with it: lua/lost_records.lua
+  -- fails those jobs); the next enqueue at its priority makes it again (ensure_band).
+  if stream_exists(sk) then result = claim_in(sk) end
   if result then break end
-  if redis.call('XLEN', sk) == 0 then redis.call('ZREM', P .. ':bands', b) end
+  if not stream_exists(sk) or redis.call('XLEN', sk) == 0 then redis.call('ZREM', P .. ':bands', b) end
 end
 -- More tiles at once (a worker's small, fast tiles: one claim's round trip and script for several): the entries
 -- that follow the one just claimed in its stream, while they are tiles of the job `more_job` (the one whose tile

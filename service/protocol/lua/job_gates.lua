@@ -40,7 +40,7 @@ local function worker_control(worker) return redis.call('HGET', P .. ':worker-co
 local function control_task(jid, kind, tk, n, nsk, suspended)
   if redis.call('HGET', tk, 's:' .. n) ~= 'queued' then return 0, 0 end
   local id, sk = redis.call('HGET', tk, 'x:' .. n), redis.call('HGET', tk, 'xs:' .. n)
-  if id and sk and #redis.call('XPENDING', sk, 'workers', id, id, 1) > 0 then return 0, 0 end
+  if id and sk and pending(sk, id) then return 0, 0 end
   if suspended then
     if id and sk then redis.call('XDEL', sk, id) end
     redis.call('HDEL', tk, 'x:' .. n, 'xs:' .. n)

@@ -29,7 +29,7 @@ local function photons_behind(jid, from)
   for n = from, total_of(jid, 'photon') - 1 do
     local id, psk = redis.call('HGET', ptk, 'x:' .. n), redis.call('HGET', ptk, 'xs:' .. n)
     if redis.call('HGET', ptk, 's:' .. n) == 'queued' and id and psk
-        and #redis.call('XPENDING', psk, 'workers', id, id, 1) == 0 and redis.call('XDEL', psk, id) == 1 then
+        and not pending(psk, id) and redis.call('XDEL', psk, id) == 1 then
       local nid = redis.call('XADD', psk, '*', 'job', jid, 'kind', 'photon', 'tile', n, 'ticket', redis.call('HGET', ptk, 't:' .. n))
       redis.call('HSET', ptk, 'x:' .. n, nid)
     end

@@ -123,7 +123,15 @@ local function drop_entry(sk, id)
   redis.call('XDEL', sk, id)
 end
 
+-- A stream Redis lost (an eviction policy other than noeviction) holds nothing, and its group is gone with it:
+-- XPENDING on it is a NOGROUP error, which failed every script that looked (a worker's claim took it down).
+local function stream_exists(sk) return redis.call('EXISTS', sk) == 1 end
+
+-- Whether a worker has read entry `id` of stream `sk` and not acknowledged it.
+local function pending(sk, id) return stream_exists(sk) and #redis.call('XPENDING', sk, 'workers', id, id, 1) > 0 end
+
 local function owns(sk, id, worker)
+  if not stream_exists(sk) then return false end
   local p = redis.call('XPENDING', sk, 'workers', id, id, 1)
   return #p > 0 and p[1][2] == worker
 end
@@ -132,7 +140,7 @@ end
 -- worker's release, or at takeover, since its job is over).
 local function purge_task(tk, n)
   local id, sk = redis.call('HGET', tk, 'x:' .. n), redis.call('HGET', tk, 'xs:' .. n)
-  if id and sk and #redis.call('XPENDING', sk, 'workers', id, id, 1) == 0 then redis.call('XDEL', sk, id) end
+  if id and sk and not pending(sk, id) then redis.call('XDEL', sk, id) end
 end
 
 -- Tasks a clean-up chunk visits at most: the job's enqueue chunk (submit.lua keeps it), 5000 for older jobs.

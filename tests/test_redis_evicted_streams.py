@@ -1,0 +1,89 @@
+"""Both of a job's task records evicted (an eviction policy other than noeviction drops keys one by one): the
+stream its tasks wait in (one per priority, shared by the jobs of that priority) and its tile hash. Before, no
+claim ever met an entry of the job, so nothing failed it and it stayed queued (or running) for ever, and the
+claims' XAUTOCLAIM on the vanished stream (NOGROUP) took the workers down. Now the API's recovery sweep fails
+the job naming the cause, the workers go on, and a retry renders it whole. Real redis-server, API and worker
+processes; the eviction is a DEL of the two keys."""
+
+from __future__ import annotations
+
+import time
+
+import redis
+from farm_fixtures import assert_same_image, farm_factory, redis_server, render_in_process, slow_spp, tiny_scene  # noqa: F401
+from test_queue_enqueue import queue  # noqa: F401  (the fixture: a Queue on a real redis-server)
+
+FIELDS = {"name": "t", "scene_sha256": "x", "width": 48, "height": 16, "spp": 1, "tile_size": 16}
+
+
+def _evict_tasks(r: redis.Redis, jid: str) -> None:
+    streams = [k.decode() for k in r.scan_iter("clfarm:tasks:*")]
+    assert len(streams) == 1, streams  # every job here has the default priority
+    assert r.delete(f"clfarm:job:{jid}:tiles", streams[0]) == 2
+
+
+def _fails_then_renders_on_retry(farm, jid: str, scene: dict, out) -> None:
+    job = farm.wait_job(jid, timeout=60)
+    assert job["state"] == "failed", job
+    assert "lost the records of the job's tiles" in job["error"] and "noeviction" in job["error"], job
+    farm.client.retry(jid)
+    job = farm.wait_job(jid, timeout=90)
+    assert job["state"] == "done", job
+    assert job["counts"]["done"] == job["counts"]["total"], job["counts"]
+    farm.client.fetch_image(jid, out)
+    assert_same_image(out, render_in_process(scene))
+
+
+def test_a_queued_jobs_stream_and_tile_hash_evicted_fail_it_and_a_retry_renders_it(farm_factory, tmp_path):
+    farm = farm_factory(workers=0, lease=1.0)
+    scene = tiny_scene(width=32, height=16, spp=4, seed=8)
+    jid = farm.client.submit(scene)["id"]
+    r = redis.Redis.from_url(farm.redis.url)
+    _evict_tasks(r, jid)
+    farm.add_worker()
+    _fails_then_renders_on_retry(farm, jid, scene, tmp_path / "queued.exr")
+    assert farm.workers[0].poll() is None, farm.log_tail("worker0")
+    assert "NOGROUP" not in (farm.logs / "worker0.log").read_text()
+
+
+def test_a_running_jobs_stream_and_tile_hash_evicted_fail_it_and_a_retry_renders_it(farm_factory, tmp_path):
+    farm = farm_factory(workers=1, lease=1.0)
+    farm.wait_workers(1)
+    scene = tiny_scene(width=32, height=32, spp=slow_spp(0.5), seed=9)
+    jid = farm.client.submit(scene)["id"]
+    deadline = time.monotonic() + 60
+    while farm.client.job(jid)["counts"]["rendering"] == 0:
+        assert time.monotonic() < deadline, farm.log_tail("worker0")
+        time.sleep(0.02)
+    r = redis.Redis.from_url(farm.redis.url)
+    _evict_tasks(r, jid)  # a tile in a worker's hands, the others queued: all their entries gone
+    _fails_then_renders_on_retry(farm, jid, scene, tmp_path / "running.exr")
+    assert farm.workers[0].poll() is None, farm.log_tail("worker0")
+    assert "NOGROUP" not in (farm.logs / "worker0.log").read_text()
+
+
+def test_the_sweep_pages_through_the_active_jobs_and_fails_only_those_that_lost_records(queue):
+    """`Queue.fail_lost_jobs` in pages of 2 over 7 jobs (queued, running, cancelled): each active job looked at once a
+    round, the one whose tile hash is gone failed (its tiles cancelled), the others as they were."""
+    queue.heartbeat("w1", {"host": "test"})
+    for i in range(7):
+        queue.submit(f"j{i}", priority=50, tiles=3, fields=FIELDS)
+    running = queue.claim("w1")[0]  # a tile of j0: j0 is running
+    assert running is not None and running.job == "j0"
+    queue.cancel("j2")
+    assert queue.r.delete("clfarm:job:j5:tiles", "clfarm:job:j2:tiles", "clfarm:job:j0:photons") == 2  # j0 has none
+    cursors, failed = [], []
+    cursor = 0
+    for _ in range(10):
+        cursor, page = queue.fail_lost_jobs(cursor, count=2)
+        cursors.append(cursor)
+        failed += page
+        if cursor == 0:
+            break
+    assert failed == ["j5"]
+    assert cursors == [2, 5, 7, 0]  # the seqs of the pages' last jobs (j2, seq 3, is cancelled), then the end
+    states = {j: queue.get_job(j, tiles=False).state.value for j in (f"j{i}" for i in range(7))}
+    assert states == {"j0": "running", "j1": "queued", "j2": "cancelled", "j3": "queued", "j4": "queued", "j5": "failed", "j6": "queued"}
+    job = queue.get_job("j5", tiles=True)
+    assert "lost the records of the job's tiles" in job.error and job.counts.cancelled == 3, job
+    assert queue.fail_lost_jobs(0, count=100) == (0, [])  # a failed job is no longer swept
