@@ -198,9 +198,22 @@ _TMP_NAME = re.compile(r"^\..+\.\d+\.[0-9a-f]{8}\.tmp(\.[a-z]+)?$")
 def remove_abandoned(folder: str | os.PathLike, idle_seconds: float) -> list[Path]:
     """Remove the temporary files (`tmp_name`'s) in ``folder`` that nothing has written for ``idle_seconds``:
     those of a process killed mid-write (kill -9, a crash, a power cut), which nothing else removes (an
-    upload's, a prepared BVH's: the disk filled up with them, one per upload cut short). The files' age is
-    measured against the mtime of a file made there now, by the filesystem's clock, not this machine's: an
-    API whose clock is off (or another host's, on shared storage) never takes a live upload for abandoned."""
+    upload's, a prepared BVH's: the disk filled up with them, one per upload cut short). Their age is read
+    as `idle_files` reads it."""
+    removed = []
+    for path in idle_files(folder, idle_seconds, _TMP_NAME):
+        try:
+            path.unlink()
+            removed.append(path)
+        except OSError:  # renamed into place or removed meanwhile
+            continue
+    return removed
+
+
+def idle_files(folder: str | os.PathLike, idle_seconds: float, name: re.Pattern[str]) -> list[Path]:
+    """The files of ``folder`` whose names match ``name`` and that nothing has written for ``idle_seconds``. The
+    files' age is measured against the mtime of a file made there now, by the filesystem's clock, not this
+    machine's: a process whose clock is off (or another host's, on shared storage) never takes a live file for idle."""
     folder = Path(folder)
     try:
         probe = folder / f".probe.{os.getpid()}.{secrets.token_hex(4)}"
@@ -210,18 +223,17 @@ def remove_abandoned(folder: str | os.PathLike, idle_seconds: float) -> list[Pat
             now = probe.stat().st_mtime
         finally:
             probe.unlink(missing_ok=True)
-        names = [p for p in folder.iterdir() if _TMP_NAME.match(p.name)]
-    except OSError:  # no such folder yet, or not writable: nothing of ours to remove
+        names = [p for p in folder.iterdir() if name.match(p.name)]
+    except OSError:  # no such folder yet, or not writable: nothing of ours there
         return []
-    removed = []
+    idle = []
     for path in names:
         try:
             if now - path.stat().st_mtime > idle_seconds:
-                path.unlink()
-                removed.append(path)
-        except OSError:  # renamed into place or removed meanwhile
+                idle.append(path)
+        except OSError:  # removed meanwhile
             continue
-    return removed
+    return idle
 
 
 def tmp_name(target: str | os.PathLike) -> Path:

@@ -12,6 +12,7 @@ Layout under the root::
     jobs/<id>/preview.png         the tone-mapped preview
     jobs/<id>/frames/<k>.exr|png  a sequence's frame k (scene frame number) and its preview
     tmp/                          uploads in progress
+    submitting/<id>               a submit in progress: its scene is written, Redis has not taken the job yet
 
 Every write goes to a temporary file in the same folder and is then renamed
 over the target (`service.atomicfile`), so a reader (or a crash) never sees
@@ -34,7 +35,7 @@ from collections.abc import AsyncIterator, Callable
 from pathlib import Path
 from typing import TypeVar
 
-from .atomicfile import atomic_path, make_private, open_private, private_dir, tmp_name, write_atomic, write_new
+from .atomicfile import atomic_path, idle_files, make_private, open_private, private_dir, tmp_name, write_atomic, write_new
 from .scene.types import SHA256
 
 T = TypeVar("T")
@@ -114,6 +115,32 @@ class Storage:
         if not JOB_ID.match(job_id):
             raise ValueError("not a job id")
         return self.root / "jobs" / job_id
+
+    # -- submits in progress --------------------------------------------------------------
+    # A submit writes the scene before Redis takes the job (a worker may claim a tile the moment it does, and
+    # fetches the scene then). A submit that Redis refused removes the scene's folder at once; one whose
+    # outcome is unknown (Redis unreachable or the reply lost, and Redis still unreachable to ask) leaves its
+    # marker, and a later start of an API removes the folder where Redis has no such job (`idle_submits`).
+    def submit_marker(self, job_id: str) -> Path:
+        if not JOB_ID.match(job_id):
+            raise ValueError("not a job id")
+        return self.root / "submitting" / job_id
+
+    def begin_submit(self, job_id: str) -> None:
+        """Mark the job's submit in progress (before its scene is written)."""
+        marker = self.submit_marker(job_id)
+        private_dir(marker.parent)
+        with open_private(marker):
+            pass
+
+    def end_submit(self, job_id: str) -> None:
+        """The submit's outcome is known: Redis has the job (its files stay) or its folder is gone."""
+        self.submit_marker(job_id).unlink(missing_ok=True)
+
+    def idle_submits(self, idle_seconds: float) -> list[str]:
+        """The jobs whose submit began ``idle_seconds`` ago or more and never said how it ended (its API died, or
+        lost Redis mid-submit): far longer than a live submit takes (bounded by Redis's timeouts)."""
+        return [p.name for p in idle_files(self.root / "submitting", idle_seconds, JOB_ID)]
 
     def put_scene(self, job_id: str, canonical_json: str) -> None:
         write_atomic(self.job_dir(job_id) / "scene.json", canonical_json.encode())

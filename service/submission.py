@@ -33,21 +33,28 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import secrets
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
+
+import redis
 
 from . import render_cache
 from .asset_checks import AssetChecks
 from .imaging import denoise
 from .jobs import JobStage, JobState, SubmitResult
+from .protocol.connection import refusal
 from .protocol.frames import sequence_fields
 from .protocol.queue import Queue, Stage
 from .scene import Scene, SceneError, tile_grid, validate_scene
 from .scene.timeline import scene_at
 from .settings import Settings
 from .storage import Storage, write_atomic
+
+log = logging.getLogger(__name__)
 
 
 class Refused(Exception):
@@ -103,30 +110,28 @@ class Submission:
                 return Submitted(result, None)
         tiles = tile_grid(scene.film)
         job_id = secrets.token_hex(6)
-        self.storage.put_scene(job_id, scene.canonical_json())
-        fields = {
-            "name": scene.name,
-            "scene_sha256": scene.sha256(),
-            "width": scene.film.width,
-            "height": scene.film.height,
-            "spp": scene.integrator.spp,
-            "tile_size": scene.film.tile_size,
-            "owner": owner,
-        }
-        if warnings:
-            fields["warnings"] = json.dumps(warnings)
-        if require_tags:
-            fields["require_tags"] = ",".join(require_tags)  # only workers with all of them claim its tasks
-        frames = scene.animation.frames() if scene.animation is not None else range(1, 2)
-        fields.update(sequence_fields(frames, len(tiles)))
-        stages, n_photon = stages_of(scene, len(tiles) * len(frames), fields, len(frames))
+        stages, fields, frames, n_photon = self._job_of(scene, len(tiles), owner, warnings, require_tags)
+        self.storage.begin_submit(job_id)
+        try:
+            self.storage.put_scene(job_id, scene.canonical_json())
+        except BaseException:
+            self._abandon_files(job_id, None)
+            raise
         with self._owner_lock:
-            self._check_queued_limit(owner)
-            jid, created = self.queue.submit(job_id, priority=priority, stages=stages, fields=fields, client_token=client_token)
+            sent = False  # whether Redis may have the job (the submit script was sent)
+            try:
+                self._check_queued_limit(owner)
+                sent = True
+                jid, created = self.queue.submit(job_id, priority=priority, stages=stages, fields=fields, client_token=client_token)
+            except BaseException as e:
+                self._abandon_files(job_id, e if sent else None)
+                raise
             if created:
+                self.storage.end_submit(job_id)  # Redis has the job: the files are its own now
                 self.queue.own(jid, owner)
         if not created:
             self.storage.delete_job(job_id)
+            self.storage.end_submit(job_id)
             existing = self.queue.get_job(jid, tiles=False)
             if existing is None:
                 raise Refused(404, f"job {jid} not found")
@@ -141,6 +146,45 @@ class Submission:
             id=jid, state=JobState.queued, tiles=len(tiles) * len(frames), photon_tasks=n_photon, created=True, warnings=warnings
         )
         return Submitted(result, f"/v1/jobs/{jid}")
+
+    def _job_of(
+        self, scene: Scene, n_tiles: int, owner: str, warnings: list[str], require_tags: tuple[str, ...]
+    ) -> tuple[list[Stage], dict[str, Any], range, int]:
+        """The job's stages and fields in Redis: (stages, fields, frames, photon tasks)."""
+        fields: dict[str, Any] = {
+            "name": scene.name,
+            "scene_sha256": scene.sha256(),
+            "width": scene.film.width,
+            "height": scene.film.height,
+            "spp": scene.integrator.spp,
+            "tile_size": scene.film.tile_size,
+            "owner": owner,
+        }
+        if warnings:
+            fields["warnings"] = json.dumps(warnings)
+        if require_tags:
+            fields["require_tags"] = ",".join(require_tags)  # only workers with all of them claim its tasks
+        frames = scene.animation.frames() if scene.animation is not None else range(1, 2)
+        fields.update(sequence_fields(frames, n_tiles))
+        stages, n_photon = stages_of(scene, n_tiles * len(frames), fields, len(frames))
+        return stages, fields, frames, n_photon
+
+    def _abandon_files(self, job_id: str, error: BaseException | None) -> None:
+        """The scene's folder of a submit that failed (``error``: what the submit script's call raised; None: it was
+        never sent), removed where Redis surely has no such job: the script was not sent, Redis refused it (out of
+        memory, MISCONF: it writes nothing then), or Redis answers now that it has no such job. Where Redis cannot
+        say (unreachable), the folder and its marker stay: a later API start removes it (`Storage.idle_submits`).
+        Before, the folder of every submit Redis refused stayed for good."""
+        if error is not None and refusal(error) is None:
+            try:
+                if self.queue.job_states([job_id])[0] is not None:  # the script ran: only what followed failed
+                    self.storage.end_submit(job_id)
+                    return
+            except redis.RedisError:
+                log.warning("job %s: Redis did not answer its submit; its files stay until an API's start can ask", job_id)
+                return
+        self.storage.delete_job(job_id)
+        self.storage.end_submit(job_id)
 
     def validate(self, body: bytes, may_use: Callable[[str], bool] | None = None) -> Scene:
         """The scene in ``body``, checked completely (contract and assets), or `Refused` (422)."""

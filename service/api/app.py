@@ -274,6 +274,26 @@ def _remove_abandoned_uploads(settings: Settings) -> None:
             log.info("removed %d abandoned upload file(s) from %s (an API stopped mid-upload)", len(removed), folder.name)
 
 
+def _remove_unfinished_submits(settings: Settings, storage: Storage, queue: Queue) -> None:
+    """The scene folders of submits whose outcome their API never learnt (Redis unreachable mid-submit, or the API
+    killed then: `Storage.begin_submit`): removed where Redis has no such job, kept (the marker dropped) where it has.
+    Idle as long as an abandoned upload, far longer than a submit takes; Redis down at start: the next start asks."""
+    idle = max(600.0, 10 * settings.body_idle_timeout_seconds)
+    pending = storage.idle_submits(idle)
+    try:
+        states = queue.job_states(pending)
+    except redis.RedisError:
+        return
+    removed = 0
+    for job_id, state in zip(pending, states, strict=True):
+        if state is None:
+            storage.delete_job(job_id)
+            removed += 1
+        storage.end_submit(job_id)
+    if removed:
+        log.info("removed the files of %d submit(s) that Redis never took (it was unreachable, or an API stopped mid-submit)", removed)
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
     if not settings.redis_url:
@@ -293,6 +313,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI):
         storage.ensure()
         _remove_abandoned_uploads(settings)
+        await run_in_threadpool(_remove_unfinished_submits, settings, storage, queue)
         await run_in_threadpool(_warn_of_eviction, queue)
         task = asyncio.create_task(_recovery_loop(farm))
         try:
