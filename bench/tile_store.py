@@ -47,6 +47,7 @@ def main() -> None:
         for rep in range(args.repeat):
             for k, (name, store) in enumerate(ways.items()):
                 job = f"bench{rep:03d}{k}"
+                storage.make_job_dir(job)  # (a job's folder is made by its submit: no tile write makes it)
                 start = time.process_time()
                 store(storage, job, args.tiles, data)
                 seconds[name].append(time.process_time() - start)

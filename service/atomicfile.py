@@ -14,6 +14,7 @@ cache hold scenes, images and the queue, which are only the farm's to read.
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import re
 import secrets
@@ -26,14 +27,41 @@ FILE_MODE = 0o600
 DIR_MODE = 0o700
 
 
+class FolderGone(FileNotFoundError):
+    """A folder was to be made in a folder of `protect_children` (a deleted job's, say): only its owner makes those."""
+
+
+_protected: set[str] = set()
+
+
+def protect_children(folder: str | os.PathLike) -> None:
+    """From now on, in this process, `private_dir` makes no folder directly inside ``folder`` (it raises `FolderGone`):
+    those are made by `make_child` alone. The storage's ``jobs/``: a job's folder is made by its submit, so a write
+    into a deleted job's folder that was on its way (a tile upload, an assembly) fails instead of making it again,
+    which left the folder behind for good."""
+    _protected.add(os.path.abspath(folder))
+
+
+def make_child(folder: str | os.PathLike, name: str) -> Path:
+    """``folder/name`` as a 0700 folder (``folder`` must exist; one that exists is left as it is)."""
+    path = Path(folder) / name
+    with contextlib.suppress(FileExistsError):
+        path.mkdir(mode=DIR_MODE)
+        os.chmod(path, DIR_MODE)
+    return path
+
+
 def private_dir(path: str | os.PathLike) -> Path:
     """Create ``path`` and any missing parents as 0700 folders (``Path.mkdir(mode=...)`` would apply
     the mode to the last one only, and through the umask). Folders that exist are left as they are:
-    a user's own folder is theirs; the farm's own roots are made 0700 by `make_private`."""
+    a user's own folder is theirs; the farm's own roots are made 0700 by `make_private`. A folder that
+    would go directly inside a `protect_children` folder is not made: `FolderGone`."""
     path = Path(path)
     missing = []
     p = path
     while not p.exists() and p != p.parent:
+        if _protected and os.path.abspath(p.parent) in _protected:
+            raise FolderGone(errno.ENOENT, "no such folder (its job was deleted?)", str(p))
         missing.append(p)
         p = p.parent
     for folder in reversed(missing):

@@ -11,7 +11,7 @@ Layout under the root::
     jobs/<id>/image.exr           the final frame
     jobs/<id>/preview.png         the tone-mapped preview
     jobs/<id>/frames/<k>.exr|png  a sequence's frame k (scene frame number) and its preview
-    tmp/                          uploads in progress
+    tmp/                          uploads in progress; .deleted.<id>.<hex>: a deleted job's folder being removed
     submitting/<id>               a submit in progress: its scene is written, Redis has not taken the job yet
 
 Every write goes to a temporary file in the same folder and is then renamed
@@ -26,16 +26,28 @@ scenes and images are only the farm's to read.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import re
 import secrets
 import shutil
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncIterator, Callable, Iterator
 from pathlib import Path
 from typing import TypeVar
 
-from .atomicfile import atomic_path, idle_files, make_private, open_private, private_dir, tmp_name, write_atomic, write_new
+from .atomicfile import (
+    atomic_path,
+    idle_files,
+    make_child,
+    make_private,
+    open_private,
+    private_dir,
+    protect_children,
+    tmp_name,
+    write_atomic,
+    write_new,
+)
 from .scene.types import SHA256
 
 T = TypeVar("T")
@@ -49,9 +61,19 @@ class TooLarge(Exception):
         super().__init__(f"upload exceeds the limit of {limit} bytes")
 
 
+class JobDeleted(Exception):
+    """A write into a job's folder found it gone: the job was deleted while the write was on its way."""
+
+    def __init__(self, job_id: str):
+        self.job_id = job_id
+        super().__init__(f"job {job_id} was deleted")
+
+
 class Storage:
     def __init__(self, root: str | os.PathLike):
         self.root = Path(root)
+        # A job's folder is made by its submit alone (`make_job_dir`); see `delete_job`.
+        protect_children(self.root / "jobs")
 
     def ensure(self) -> None:
         make_private(self.root)
@@ -142,8 +164,25 @@ class Storage:
         lost Redis mid-submit): far longer than a live submit takes (bounded by Redis's timeouts)."""
         return [p.name for p in idle_files(self.root / "submitting", idle_seconds, JOB_ID)]
 
+    def make_job_dir(self, job_id: str) -> Path:
+        """The job's folder, made (the one way one is made: no other write makes it again once deleted)."""
+        private_dir(self.root / "jobs")
+        return make_child(self.root / "jobs", self.job_dir(job_id).name)
+
     def put_scene(self, job_id: str, canonical_json: str) -> None:
+        self.make_job_dir(job_id)
         write_atomic(self.job_dir(job_id) / "scene.json", canonical_json.encode())
+
+    @contextlib.contextmanager
+    def into_job(self, job_id: str) -> Iterator[None]:
+        """A write into the job's folder: `JobDeleted` where it fails because the folder is gone (the job was deleted
+        while the write was on its way: the write does not make the folder again, see `delete_job`)."""
+        try:
+            yield
+        except FileNotFoundError as e:
+            if self.job_dir(job_id).is_dir():
+                raise
+            raise JobDeleted(job_id) from e
 
     def scene_text(self, job_id: str) -> str | None:
         try:
@@ -161,7 +200,8 @@ class Storage:
         an API killed mid-write, belongs to a tile not done, and its next upload replaces it."""
         # No fsync (it was a third of an upload's cost): a tile lost to a power cut
         # is found missing at assembly and rendered again, so nothing is lost.
-        write_new(self.tile_path(job_id, tile), data)
+        with self.into_job(job_id):
+            write_new(self.tile_path(job_id, tile), data)
 
     def put_tile_checked(self, job_id: str, tile: int, data: bytes, check: Callable[[Path], T]) -> T:
         """Store a tile upload that ``check(path)`` reads and vets first: its answer.
@@ -170,7 +210,7 @@ class Storage:
         ``check`` reads (OpenImageIO opens only files) and which is renamed into place
         only when ``check`` returns; if it raises, nothing is stored. (Writing a temporary
         file to read, then the tile again, was a tenth of an upload's cost.)"""
-        with atomic_path(self.tile_path(job_id, tile), suffix=".exr") as tmp:
+        with self.into_job(job_id), atomic_path(self.tile_path(job_id, tile), suffix=".exr") as tmp:
             with open_private(tmp) as f:
                 f.write(data)
             return check(tmp)
@@ -186,13 +226,15 @@ class Storage:
     def put_photon_chunk(self, job_id: str, pass_index: int, chunk: int, data: bytes, frame_index: int = 0) -> None:
         # Durable (unlike tiles): the gather of every tile depends on it, and the
         # farm cannot yet send a lost photon task back to the queue.
-        write_atomic(self.photon_chunk_path(job_id, pass_index, chunk, frame_index), data)
+        with self.into_job(job_id):
+            write_atomic(self.photon_chunk_path(job_id, pass_index, chunk, frame_index), data)
 
     def photon_pass_path(self, job_id: str, pass_index: int, frame_index: int = 0) -> Path:
         return self.job_dir(job_id) / "photons" / f"{self._photon_name(pass_index, frame_index)}.npy"
 
     def put_photon_pass(self, job_id: str, pass_index: int, data: bytes, frame_index: int = 0) -> None:
-        write_atomic(self.photon_pass_path(job_id, pass_index, frame_index), data)
+        with self.into_job(job_id):
+            write_atomic(self.photon_pass_path(job_id, pass_index, frame_index), data)
 
     def image_path(self, job_id: str) -> Path:
         return self.job_dir(job_id) / "image.exr"
@@ -208,4 +250,29 @@ class Storage:
         return self.job_dir(job_id) / "frames" / f"{int(frame)}.png"
 
     def delete_job(self, job_id: str) -> None:
-        shutil.rmtree(self.job_dir(job_id), ignore_errors=True)
+        """Remove the job's folder. It is renamed away first (atomically), then removed: a write into it that was on
+        its way (a tile upload, a frame's assembly, the final preview) fails from the rename on (`into_job`) and makes
+        nothing again (`make_job_dir`). Removed in place, a file written meanwhile made the last rmdir fail or the
+        write made the folder again: the folder stayed for good. A removal cut short (the API killed) is finished by
+        an API's next start (`remove_deleted_leftovers`)."""
+        private_dir(self.root / "tmp")
+        trash = self.root / "tmp" / f"{_DELETED}{job_id}.{secrets.token_hex(4)}"
+        try:
+            os.rename(self.job_dir(job_id), trash)
+        except FileNotFoundError:
+            return  # no folder (a submit that never wrote one, or deleted already)
+        shutil.rmtree(trash, ignore_errors=True)
+
+    def remove_deleted_leftovers(self) -> int:
+        """Finish the removals of deleted jobs' folders cut short (`delete_job`); how many there were."""
+        try:
+            left = [p for p in (self.root / "tmp").iterdir() if p.name.startswith(_DELETED) and p.is_dir()]
+        except OSError:
+            return 0
+        for path in left:
+            shutil.rmtree(path, ignore_errors=True)
+        return len(left)
+
+
+_DELETED = ".deleted."
+"""The name prefix of a deleted job's folder while it is removed (in ``tmp/``)."""

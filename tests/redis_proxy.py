@@ -8,7 +8,13 @@ never run. With ``after=True`` the command is forwarded and run, and the connect
 instead of passing its reply on: Redis died after the write, before answering. ``on_cut`` (a
 callable) runs at each cut, before the connection closes: to kill -9 the process that sent it. ``cuts``
 counts them, so a test can check that the fault really happened. It stands in for a Redis
-killed or restarted at exactly one moment of a job's life, without a race.
+killed or restarted at exactly one moment of a job's life, without a race. ``hold(pattern, times,
+hook)`` cuts nothing: the command is run, and ``hook()`` runs (in the proxy's thread, no lock held:
+it may talk to Redis through the proxy itself) before its reply is passed on. The client has read
+what Redis held at that moment, and acts on it only after whatever the hook did (a DELETE of the job
+over HTTP, say): a race of two requests played in one order. With ``before=True`` the hook runs
+before the command is passed on (to hold it until something else has happened). Several holds may
+be armed at once; ``holds`` counts the hooks run.
 """
 
 from __future__ import annotations
@@ -29,6 +35,8 @@ class RedisProxy:
         self._left = 0
         self._after = False
         self._on_cut: Callable[[], object] | None = None
+        self.holds = 0
+        self._holds: list[list] = []  # [pattern, times left, hook, before]
         self._lock = threading.Lock()
         self._server = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         self._server.bind(self.path)
@@ -38,6 +46,21 @@ class RedisProxy:
     def cut(self, pattern: bytes, times: int, after: bool = False, on_cut: Callable[[], object] | None = None) -> None:
         with self._lock:
             self._pattern, self._left, self._after, self._on_cut = pattern, times, after, on_cut
+
+    def hold(self, pattern: bytes, times: int, hook: Callable[[], object], before: bool = False) -> None:
+        with self._lock:
+            self._holds.append([pattern, times, hook, before])
+
+    def _hooks_of(self, chunk: bytes) -> list[tuple[Callable[[], object], bool]]:
+        """The hooks the client's ``chunk`` meets: (hook, before)."""
+        found = []
+        with self._lock:
+            for h in self._holds:
+                if h[1] > 0 and h[0] in chunk:
+                    h[1] -= 1
+                    self.holds += 1
+                    found.append((h[2], h[3]))
+        return found
 
     def _should_cut(self, chunk: bytes) -> str:
         """ "" (forward it), "before" (drop it and the connection) or "after" (forward it, drop the reply)."""
@@ -63,14 +86,26 @@ class RedisProxy:
                 client.close()
                 continue
             reply_cut = threading.Event()  # set: the next reply on this connection is not passed on
-            threading.Thread(target=self._pump, args=(client, up, reply_cut, True), daemon=True).start()
-            threading.Thread(target=self._pump, args=(up, client, reply_cut, False), daemon=True).start()
+            hooks: list[Callable[[], object]] = []  # run before the next reply on this connection is passed on
+            threading.Thread(target=self._pump, args=(client, up, reply_cut, True, hooks), daemon=True).start()
+            threading.Thread(target=self._pump, args=(up, client, reply_cut, False, hooks), daemon=True).start()
 
-    def _pump(self, src: socket.socket, dst: socket.socket, reply_cut: threading.Event, from_client: bool) -> None:
+    def _pump(
+        self, src: socket.socket, dst: socket.socket, reply_cut: threading.Event, from_client: bool, hooks: list[Callable[[], object]]
+    ) -> None:
         try:
             while chunk := src.recv(65536):
                 if not from_client and reply_cut.is_set():
                     break
+                if from_client:
+                    for hook, before in self._hooks_of(chunk):
+                        if before:
+                            hook()
+                        else:
+                            hooks.append(hook)  # (before the command goes: its reply cannot come first)
+                if not from_client:
+                    while hooks:
+                        hooks.pop(0)()
                 how = self._should_cut(chunk) if from_client else ""
                 if how == "before":
                     break

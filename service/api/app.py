@@ -47,7 +47,7 @@ from ..protocol.connection import refusal
 from ..protocol.queue import Queue, connect
 from ..scene import Scene
 from ..settings import Settings, get_settings
-from ..storage import Storage
+from ..storage import JobDeleted, Storage
 from .access_log import AccessLog
 from .assembly import Assembler
 from .deps import ApiError, Farm, require_client
@@ -123,6 +123,12 @@ def _install_error_handlers(app: FastAPI, redact: Redactor) -> None:
         outage.failed(e)  # one line when Redis goes, one when it is back: not one per request
         msg = refusal(e) or f"Redis is unavailable: {e}"  # out of memory, MISCONF...: the reason, to fix
         return body(request, 503, msg, [msg], {"Retry-After": "1"})
+
+    @app.exception_handler(JobDeleted)
+    async def job_deleted(request: Request, e: JobDeleted):
+        # An upload (or a frame preview's first GET) whose job was deleted while it was on its way: its write found
+        # the folder gone (Storage.delete_job), as a later request finds the job gone.
+        return body(request, 410, str(e), [str(e)])
 
     @app.exception_handler(OSError)
     async def storage_unwritable(request: Request, e: OSError):
@@ -313,6 +319,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI):
         storage.ensure()
         _remove_abandoned_uploads(settings)
+        if storage.remove_deleted_leftovers():
+            log.info("finished removing the folders of deleted jobs (an API stopped while it removed them)")
         await run_in_threadpool(_remove_unfinished_submits, settings, storage, queue)
         await run_in_threadpool(_warn_of_eviction, queue)
         task = asyncio.create_task(_recovery_loop(farm))

@@ -41,7 +41,7 @@ from ..protocol.queue import Queue
 from ..protocol.tile_result import TileResult
 from ..scene import Scene, tile_grid, validate_scene
 from ..settings import Settings
-from ..storage import Storage
+from ..storage import JobDeleted, Storage
 from .frame_assembly import FrameAssembly, accumulator_key
 from .redaction import Redactor
 
@@ -120,6 +120,9 @@ class Assembler(FrameAssembly):
         try:
             self.finalize(job_id)
             self._interrupted.pop(job_id, None)
+        except JobDeleted:  # done, then deleted before its preview was written: nothing is left to write it for
+            log.info("job %s was deleted while it was assembled", job_id)
+            self._interrupted.pop(job_id, None)
         except Exception as e:
             if not isinstance(e, TRANSIENT_REDIS_ERRORS) and refusal(e) is None:  # (refusal: out of memory, MISCONF...)
                 log.exception("assembling job %s failed", job_id)  # a failed assembly fails the job, with the reason
@@ -172,13 +175,15 @@ class Assembler(FrameAssembly):
         started = job.running_at or job.created_at
         seconds = max(0.0, self.queue.now() - started)
         # With film.denoise the denoised layer is written with it (Open Image Denoise, in this thread).
-        write_frame(self.storage.image_path(job_id), image, scene, seconds, __version__)
+        with self.storage.into_job(job_id):
+            write_frame(self.storage.image_path(job_id), image, scene, seconds, __version__)
         if self.queue.finish_assembly(job_id, seconds):
             render_cache.remember(self.queue, scene, job)  # the owner's next submit of this scene is answered with it
             self._observe_done(job.created_at, time.perf_counter() - began)
         # The stored preview comes after "done" (it is not the result): until it exists,
         # GET preview.png assembles one from the tiles, which are kept.
-        write_png(self.storage.preview_path(job_id), image)
+        with self.storage.into_job(job_id):
+            write_png(self.storage.preview_path(job_id), image)
         with self._lock:
             self._previews.pop((job_id, job.first_sample), None)
 

@@ -41,7 +41,7 @@ from ..protocol.tile_result import TileResult
 from ..scene import Scene, tile_grid
 from ..scene.timeline import scene_at
 from ..settings import Settings
-from ..storage import Storage
+from ..storage import JobDeleted, Storage
 
 log = logging.getLogger("clfarm.api.assembly")
 
@@ -87,6 +87,8 @@ class FrameAssembly:
                     log.warning(
                         "job %s frame index %d: tile results %s are missing; the finalize renders them again", job_id, index, missing
                     )
+        except JobDeleted:  # deleted while the frame was assembled
+            log.info("job %s was deleted while its frame index %d was assembled", job_id, index)
         except Exception:  # the job's finalize assembles it again, and fails the job if it fails again
             log.exception("assembling frame index %d of job %s failed", index, job_id)
 
@@ -118,8 +120,9 @@ class FrameAssembly:
             seconds = max(0.0, job.now - job.started)
         else:
             seconds = max(0.0, self.queue.now() - (job.running_at or job.created_at))
-        private_dir(self.storage.frame_image_path(job_id, frame).parent)
-        write_frame(self.storage.frame_image_path(job_id, frame), image, self._frame_scene(scene, frame), seconds, __version__)
+        with self.storage.into_job(job_id):
+            private_dir(self.storage.frame_image_path(job_id, frame).parent)
+            write_frame(self.storage.frame_image_path(job_id, frame), image, self._frame_scene(scene, frame), seconds, __version__)
         self.queue.frame_done(job_id, index)
         with self._lock:
             self._previews.pop((accumulator_key(job_id, index), 0), None)
@@ -164,7 +167,8 @@ class FrameAssembly:
             png = png_bytes(acc.image())
             if keep and len(acc.tiles_added) == ft:
                 frame = job.frame_start + index * job.frame_step
-                write_atomic(self.storage.frame_preview_path(job_id, frame), png, durable=False)
+                with self.storage.into_job(job_id):
+                    write_atomic(self.storage.frame_preview_path(job_id, frame), png, durable=False)
                 with self._lock:  # later GETs read the file
                     self._previews.pop((accumulator_key(job_id, index), 0), None)
             return png
