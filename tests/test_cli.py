@@ -424,3 +424,29 @@ def test_a_local_farm_of_thousands_of_workers_is_refused_before_any_starts(args)
     bound these runs still start nothing: a port past 65535 fails first, the scene file is missing.)"""
     r = clfarm_in_process(*args)
     assert r.exit_code == 2 and "less than or equal to 256" in " ".join(r.output.split()), r.output
+
+
+def test_watch_of_a_sequence_ends_with_its_frames_preparation_line(shared_farm, tmp_path):
+    """`clfarm watch` of a 3-frame sequence follows it to the end and then prints what preparing its frames cost
+    the workers (the counts the job's record has: prepared in full, reused from the frame before); a still's
+    watch prints no such line."""
+    from test_farm_frames import camera_sequence
+
+    env = {"CLFARM_URL": shared_farm.url}
+    seq = shared_farm.client.submit(camera_sequence(width=32, height=16, spp=2, frames=3))["id"]
+    w = clfarm_in_process("watch", seq, env=env)
+    assert w.exit_code == 0, (w.stdout, w.stderr)
+    job = shared_farm.client.job(seq, tiles=False)
+    assert job["state"] == "done" and job["frames"] == 3 and job["frames_done"] == 3, job
+    # every frame was made ready on a worker once at least: prepared in full, or from the frame before
+    assert job["frames_prepared"] >= 1 and job["frames_prepared"] + job["frames_reused"] >= 3, job
+    text = " ".join((w.stdout + w.stderr).split())
+    line = (
+        f"{seq} preparation: {job['frames_prepared']} prepared, {job['frames_reused']} reused from the frame before, "
+        f"{job['prepare_seconds']:.2f} s in all"
+    )
+    assert text.count(line) == 1, text
+    still = shared_farm.client.submit(tiny_scene(width=16, height=16, spp=2, seed=21))["id"]
+    s = clfarm_in_process("watch", still, env=env)
+    assert s.exit_code == 0, (s.stdout, s.stderr)
+    assert "preparation:" not in s.stdout + s.stderr, s.stdout + s.stderr
