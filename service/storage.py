@@ -255,12 +255,15 @@ class Storage:
         nothing again (`make_job_dir`). Removed in place, a file written meanwhile made the last rmdir fail or the
         write made the folder again: the folder stayed for good. A removal cut short (the API killed) is finished by
         an API's next start (`remove_deleted_leftovers`)."""
-        private_dir(self.root / "tmp")
+        folder = self.job_dir(job_id)
         trash = self.root / "tmp" / f"{_DELETED}{job_id}.{secrets.token_hex(4)}"
         try:
-            os.rename(self.job_dir(job_id), trash)
+            private_dir(trash.parent)
+            os.rename(folder, trash)
         except FileNotFoundError:
             return  # no folder (a submit that never wrote one, or deleted already)
+        except OSError:  # (no tmp/ to be made, say): removed in place, as before, rather than not at all
+            trash = folder
         shutil.rmtree(trash, ignore_errors=True)
 
     def remove_deleted_leftovers(self) -> int:
