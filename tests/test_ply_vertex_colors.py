@@ -110,3 +110,43 @@ def test_mitsubas_vertex_color_mesh_attribute_becomes_the_plys_vertex_colors(tmp
     other = attr.replace("vertex_color", "face_color")
     with pytest.raises(ImportRefused, match="mesh_attribute 'face_color' is not supported"):
         _xml(f'<shape type="ply"><string name="filename" value="tri.ply"/><bsdf type="diffuse">{other}</bsdf></shape>', tmp_path)
+
+
+def test_a_vertex_colour_face_of_mitsubas_two_bsdf_twosided_colours_that_face(tmp_path):
+    """Round 8 of bench/scene_fuzz.py (8035, 8075): the mesh_attribute inside a twosided with two BSDFs reached the
+    scene as `material.bsdf.reflectance: 'mesh_attribute'` (a SceneError naming no XML). Now the front face is the
+    PLY's colours times white: seen from the front under a white environment its radiance is the colour (a diffuse
+    albedo's closed form); a rough plastic back face takes no vertex colour (the same image as without them); a
+    diffuse back face would be coloured too, which warns."""
+    from tests.test_import_mitsuba import _xml
+
+    colour = np.array([0.8, 0.3, 0.15])
+    (tmp_path / "tri.ply").write_bytes(ascii_ply(np.tile(colour, (3, 1))))
+    attr = '<texture type="mesh_attribute" name="reflectance"><string name="name" value="vertex_color"/></texture>'
+    back = '<bsdf type="roughplastic"><rgb name="diffuse_reflectance" value="0.2, 0.5, 0.7"/><float name="alpha" value="0.3"/></bsdf>'
+    shape = (
+        '<shape type="ply"><string name="filename" value="tri.ply"/>'
+        f'<bsdf type="twosided"><bsdf type="diffuse">{attr}</bsdf>{back}</bsdf></shape>'
+    )
+    result = _xml(shape, tmp_path)
+    imported = result.scene["shapes"][0]
+    assert imported["vertex_colors"] is True
+    assert imported["material"]["type"] == "two_sided" and imported["material"]["bsdf"]["reflectance"] == [1.0, 1.0, 1.0]
+    assert imported["material"]["back"]["type"] == "rough_plastic"
+    assert not any("multiply both faces" in w for w in result.warnings)
+
+    def seen_from(z: float, vertex_colors: bool) -> np.ndarray:
+        d = _triangle_scene(RHO, colors=None)
+        d["camera"] = {**d["camera"], "eye": [0.0, 0.0, z]}
+        d["shapes"][0] = {**imported, "file": str(tmp_path / "tri.ply"), "vertex_colors": vertex_colors}
+        return _render(d, tmp_path)
+
+    front = seen_from(3.0, True)
+    assert np.abs(front - colour).mean() < 0.015, np.abs(front - colour).mean()
+    behind = seen_from(-3.0, True)
+    np.testing.assert_array_equal(behind, seen_from(-3.0, False))  # the plastic back: no colour
+    assert np.abs(behind - colour).mean() > 0.05  # and it is the back face seen, not the front
+
+    warned = _xml(shape.replace(back, '<bsdf type="diffuse"><rgb name="reflectance" value="0.5"/></bsdf>'), tmp_path)
+    assert sum("multiply both faces" in w for w in warned.warnings) == 1
+    validate_scene(warned.scene)

@@ -116,8 +116,9 @@ class _MitsubaImport:
             raise ImportRefused(f"{self.label}: {len(shapes)} shapes exceed the limit max_shapes={self.limits.max_shapes}")
         self._mesh_bounds()  # every mesh file read once here: its reader's warnings (ignored OBJ lines, concave polygons)
         for m in materials.values():  # a vertex-colour material's shapes hold their own copies (_vertex_colors)
-            if m.get("reflectance") == VERTEX_COLOR:
-                m["reflectance"] = [1.0, 1.0, 1.0]
+            for face in [m] + [m[k] for k in ("bsdf", "back") if m.get("type") == "two_sided" and isinstance(m.get(k), dict)]:
+                if face.get("reflectance") == VERTEX_COLOR:
+                    face["reflectance"] = [1.0, 1.0, 1.0]
         scene: dict = {"name": posixpath.basename(self.label)[:200], "materials": materials, "shapes": shapes, "lights": lights}
         sensors = [o for o in objects if o.tag == "sensor"]
         integ = [o for o in objects if o.tag == "integrator"]
@@ -322,9 +323,17 @@ class _MitsubaImport:
     def _vertex_colors(self, obj: Obj, out: dict, materials: dict) -> None:
         """A diffuse reflectance of the mesh_attribute vertex_color (VERTEX_COLOR): the PLY's vertex colours
         (service/scene/plycolors.py: floats linear, as Mitsuba takes them; integers as sRGB bytes, where Mitsuba
-        takes them raw: a warning) times a white reflectance, inlined for this shape."""
+        takes them raw: a warning) times a white reflectance, inlined for this shape. Inside Mitsuba's twosided with two
+        BSDFs (clfarm's ``two_sided`` with ``back``) on either face: clfarm's vertex colours multiply every diffuse face
+        of the shape, so a plain diffuse (blinn_phong, gltf_pbr) on the other face warns (Mitsuba colours only the face
+        whose reflectance is the mesh_attribute); round 8 of bench/scene_fuzz.py (8035, 8075) met it as a SceneError
+        naming the converted scene's `material.bsdf.reflectance`, not the XML."""
         m = materials.get(out["material"]) if isinstance(out["material"], str) else out["material"]
-        if not (isinstance(m, dict) and m.get("type") == "diffuse" and m.get("reflectance") == VERTEX_COLOR):
+        if not isinstance(m, dict):
+            return
+        faces = [k for k in ("bsdf", "back") if isinstance(m.get(k), dict)] if m.get("type") == "two_sided" else []
+        coloured = [k for k in faces if m[k].get("type") == "diffuse" and m[k].get("reflectance") == VERTEX_COLOR]
+        if not (m.get("type") == "diffuse" and m.get("reflectance") == VERTEX_COLOR) and not coloured:
             return
         if obj.type != "ply":
             raise ImportRefused(f"{obj.label()}: a mesh_attribute vertex_color reflectance needs a ply shape with vertex colours")
@@ -341,7 +350,17 @@ class _MitsubaImport:
                 f"'{uri}' has integer vertex colours: clfarm decodes them as sRGB bytes (0-255 to [0, 1]); Mitsuba 3 takes "
                 "them raw (255: a reflectance of 255)",
             )
-        out["material"] = {**m, "reflectance": [1.0, 1.0, 1.0]}
+        if coloured:
+            out["material"] = {**m, **{k: {**m[k], "reflectance": [1.0, 1.0, 1.0]} for k in coloured}}
+            other = [k for k in faces if k not in coloured and m[k].get("type") in ("diffuse", "blinn_phong", "gltf_pbr")]
+            if other:
+                self.ctx.warn(
+                    obj,
+                    "a twosided whose one face's reflectance is the mesh_attribute vertex_color and whose other face is a "
+                    f"{m[other[0]]['type']}: clfarm's vertex colours multiply both faces' colour, Mitsuba's only the first's",
+                )
+        else:
+            out["material"] = {**m, "reflectance": [1.0, 1.0, 1.0]}
         out["vertex_colors"] = True
 
     def _reaches_past(self, eye: np.ndarray, distance: float) -> bool:
