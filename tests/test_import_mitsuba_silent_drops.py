@@ -5,12 +5,17 @@ not know and uses one it knows: `principal_point_offset_x` shifted Mitsuba's ima
 without a word; it is read now, as `camera.shift`: tests/test_camera_shift.py). Mitsuba's path integrator renders
 black at max_depth 0 and refuses rr_depth 0 (probed with 3.9.1): both refused, naming the integrator. A mask on a
 disk is refused by the importer, naming the mask's line (it was a validation error of the converted scene,
-`shapes[2].material`, naming no XML). A mask on an emitting shape warns (Mitsuba emits over its holes too)."""
+`shapes[2].material`, naming no XML). A mask on an emitting shape warns (Mitsuba emits over its holes too).
+Round 8: the direct integrator's emitter_samples / bsdf_samples are read (noise only) but for Mitsuba 3.9.1's
+delta-emitter rule (a point light counted emitter_samples times), which warns; clfarm renders the light once, its
+closed form."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from service.importers import FolderSource, Options, import_bytes, import_path
@@ -90,3 +95,54 @@ def test_a_mask_on_an_emitting_shape_warns_that_mitsuba_emits_over_its_holes(tmp
     unlit = _import(f'<shape type="rectangle">{MASK}</shape>', tmp_path)
     assert not any("a mask on an emitting shape" in w for w in unlit.warnings)
     assert any("shadow rays against the whole shape" in w for w in unlit.warnings)  # Mitsuba's mask and its path tracer
+
+
+DIRECT_FLOOR = """<integrator type="direct">{samples}</integrator>
+<sensor type="orthographic"><transform name="to_world"><scale x="0.05" y="0.05"/>
+<lookat origin="0, 3, 0" target="0, 0, 0" up="0, 0, -1"/></transform>
+<sampler type="independent"><integer name="sample_count" value="16"/></sampler>
+<film type="hdrfilm"><integer name="width" value="8"/><integer name="height" value="8"/><rfilter type="box"/></film></sensor>
+<shape type="rectangle"><transform name="to_world"><scale value="3"/><rotate x="1" angle="-90"/></transform>
+<bsdf type="diffuse"><rgb name="reflectance" value="0.6"/></bsdf></shape>
+<emitter type="point"><point name="position" x="0" y="2" z="0"/><rgb name="intensity" value="8"/></emitter>"""
+FLOOR_RADIANCE = 0.6 / math.pi * 8 / 2**2  # a diffuse floor straight under a point light: rho/pi * I / h^2
+
+
+def _direct_floor(samples: str, tmp_path):
+    text = f'<scene version="3.0.0">{DIRECT_FLOOR.format(samples=samples)}</scene>'
+    (tmp_path / "floor.xml").write_text(text)
+    return import_bytes("mitsuba", text.encode(), "floor.xml", FolderSource(tmp_path), Limits(), Options())
+
+
+def test_the_direct_integrators_sample_counts_are_read_and_mitsubas_delta_light_rule_warns(tmp_path):
+    from worker.render import render_frame
+
+    two = _direct_floor('<integer name="emitter_samples" value="2"/><integer name="bsdf_samples" value="3"/>', tmp_path)
+    assert _unread(two) == []
+    assert sum("counts each delta emitter (point) emitter_samples times" in w for w in two.warnings) == 1
+    assert (two.scene["integrator"]["type"], two.scene["integrator"]["max_depth"]) == ("path", 2)
+    one = _direct_floor('<integer name="emitter_samples" value="1"/>', tmp_path)
+    assert _unread(one) == [] and not any("delta emitter" in w for w in one.warnings)
+    # clfarm renders the light once: the floor's closed form, whatever emitter_samples says
+    image, _ = render_frame(validate_scene(two.scene), None)
+    np.testing.assert_allclose(image.rgba[..., :3].mean(), FLOOR_RADIANCE, rtol=2e-3)
+    # no delta emitter (a constant environment only): emitter_samples changes only the noise, no warning
+    sky = _import('<integrator type="direct"><integer name="emitter_samples" value="4"/></integrator>', tmp_path)
+    assert _unread(sky) == [] and not any("delta emitter" in w for w in sky.warnings)
+    zero = _direct_floor('<integer name="bsdf_samples" value="0"/>', tmp_path)
+    assert any("bsdf_samples 0" in w for w in zero.warnings)
+    with pytest.raises(ImportRefused, match="emitter_samples and bsdf_samples must be >= 0"):
+        _direct_floor('<integer name="emitter_samples" value="-1"/>', tmp_path)
+
+
+def test_mitsubas_direct_integrator_counts_a_point_light_emitter_samples_times(tmp_path):
+    """The rule the warning states, on Mitsuba itself where it is installed: emitter_samples 1 renders the closed
+    form, 2 twice it."""
+    mi = pytest.importorskip("mitsuba")
+    mi.set_variant("scalar_rgb")
+    means = {}
+    for n in (1, 2):
+        _direct_floor(f'<integer name="emitter_samples" value="{n}"/>', tmp_path)
+        means[n] = float(np.array(mi.render(mi.load_file(str(tmp_path / "floor.xml"))))[..., :3].mean())
+    np.testing.assert_allclose(means[1], FLOOR_RADIANCE, rtol=2e-3)
+    np.testing.assert_allclose(means[2] / means[1], 2.0, rtol=1e-3)

@@ -122,7 +122,8 @@ class _MitsubaImport:
         scene: dict = {"name": posixpath.basename(self.label)[:200], "materials": materials, "shapes": shapes, "lights": lights}
         sensors = [o for o in objects if o.tag == "sensor"]
         integ = [o for o in objects if o.tag == "integrator"]
-        scene["integrator"] = integrator(integ[0] if integ else None, self.ctx, self.limits.max_depth)
+        delta = tuple(o.type for o in objects if o.tag == "emitter" and o.type in ("point", "spot", "directional"))
+        scene["integrator"] = integrator(integ[0] if integ else None, self.ctx, self.limits.max_depth, delta)
         if scene["integrator"].get("hide_emitters"):
             self._warn_spheres_behind_hidden_emitters(integ[0], [o for o in objects if o.tag == "shape"], shapes)
         camera, film, sampler = self._sensor(sensors)

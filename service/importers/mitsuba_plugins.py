@@ -486,7 +486,9 @@ def rfilter(obj: Obj | None, ctx: Context) -> dict:
     raise ImportRefused(f"{obj.label()}: the reconstruction filter '{t}' is not supported")
 
 
-def integrator(obj: Obj | None, ctx: Context, max_depth_limit: int) -> dict:
+def integrator(obj: Obj | None, ctx: Context, max_depth_limit: int, delta_emitters: tuple[str, ...] = ()) -> dict:
+    """The clfarm integrator of Mitsuba's; ``delta_emitters``: the types of the scene's point, spot and directional
+    emitters (Mitsuba's ``direct`` counts them ``emitter_samples`` times: `direct_samples`)."""
     if obj is None:
         return {"type": "path", "max_depth": max_depth_limit, "rr_depth": 5}
     t = obj.type
@@ -502,6 +504,30 @@ def integrator(obj: Obj | None, ctx: Context, max_depth_limit: int) -> dict:
         return out
     if t == "direct":
         ctx.warn(obj, "rendered with the path tracer at max_depth 2 (direct light)")
+        direct_samples(obj, ctx, delta_emitters)
         return {**out, "max_depth": 2, "rr_depth": 5}
     ctx.warn(obj, f"the '{t}' integrator is rendered with the path tracer (or choose one with --integrator)")
     return out
+
+
+def direct_samples(obj: Obj, ctx: Context, delta_emitters: tuple[str, ...]) -> None:
+    """Mitsuba's direct integrator's ``emitter_samples`` and ``bsdf_samples`` (``shading_samples`` their default):
+    read, since with MIS they change only the noise, but for two rules of Mitsuba 3.9.1's direct.cpp that change the
+    image, which warn. Its emitter-sampling weight is 1 for a delta emitter (``select(ds.delta, 1, mis · 1/N)``), so
+    a point, spot or directional light is counted ``emitter_samples`` times (probed: a diffuse floor under a point or
+    a directional light renders 2.000× and 3.000× at 2 and 3, an area light 1.000×; bench/scene_fuzz.py round 8:
+    8038, 8059, 8100 at 0.53 of Mitsuba's mean); and 0 emitter samples leave the delta lights out, 0 BSDF samples
+    the emitters a smooth mirror or glass shows (clfarm's path tracer keeps both)."""
+    shading = int(obj.number("shading_samples", 1))
+    n_emitter, n_bsdf = int(obj.number("emitter_samples", shading)), int(obj.number("bsdf_samples", shading))
+    if n_emitter < 0 or n_bsdf < 0:
+        raise ImportRefused(f"{obj.label()}: emitter_samples and bsdf_samples must be >= 0 (got {n_emitter}, {n_bsdf})")
+    if n_emitter != 1 and delta_emitters:
+        kinds = ", ".join(sorted(set(delta_emitters)))
+        ctx.warn(
+            obj,
+            f"emitter_samples {n_emitter}: Mitsuba 3.9.1's direct integrator counts each delta emitter ({kinds}) "
+            f"emitter_samples times (its light {n_emitter}× what the path tracer renders); clfarm renders it once",
+        )
+    if n_bsdf == 0:
+        ctx.warn(obj, "bsdf_samples 0: Mitsuba's direct integrator shows no emitter in a smooth mirror or glass; clfarm does")
