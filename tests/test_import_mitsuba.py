@@ -197,6 +197,72 @@ def test_a_mesh_without_normals_gets_mitsubas_smoothed_normals(tmp_path):
     assert abs(mesh.normals[0] @ [0.0, 0.0, 1.0]) < 0.999  # the apex's normal is no face's: the weighting matters
 
 
+def _angle_weighted_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Mitsuba's Mesh::recompute_vertex_normals, written out as a loop (the brute force of mitsuba_normals)."""
+    out = np.zeros((len(vertices), 3))
+    for face in faces:
+        q = vertices[face]
+        n = np.cross(q[1] - q[0], q[2] - q[0])
+        for i in range(3):
+            a, b = q[(i + 1) % 3] - q[i], q[(i + 2) % 3] - q[i]
+            out[face[i]] += n / np.linalg.norm(n) * math.acos(a @ b / np.linalg.norm(a) / np.linalg.norm(b))
+    return out / np.linalg.norm(out, axis=1, keepdims=True)
+
+
+def test_a_mirrored_or_stretched_mesh_without_normals_is_smoothed_in_world_space_as_mitsuba_does(tmp_path):
+    """Mitsuba smooths a normal-less mesh after its to_world (bench/scene_fuzz.py round 8, 8014: a normal-less OBJ under
+    a mirroring scale, 1.08 of Mitsuba's mean, blocks 25x the noise): a mirror turns its normals inward (the
+    world-space winding turns), a non-uniform scale tilts them (here by up to 0.032). The importer's copy carries them back
+    into the file's space, so that clfarm's normals (the inverse transpose of to_world) are Mitsuba's world-space
+    ones (Mitsuba's own vertex_normals where it is installed, else the angle-weighted loop on the world positions),
+    and its triangles wound as clfarm's front (turned by the mirror) agree with them; flat (face_normals), the mirror
+    flips the shape. A rotation with a uniform scale keeps the one shared copy."""
+    obj = "v 0 0 1\nv 1 0 0\nv 0 1 0\nv -1 -0.5 0\nv 0.3 -1 0.2\nf 1 2 3\nf 1 3 4\nf 1 4 5\nf 1 5 2\n"  # a skew pyramid
+    (tmp_path / "bare.obj").write_text(obj)
+    original = load_mesh(obj.encode(), "obj")
+    scale = (0.8, -0.6, 0.3)
+    m = np.diag([*scale, 1.0])
+    shape = (
+        '<shape type="obj"><string name="filename" value="bare.obj"/>'
+        f'<transform name="to_world"><scale x="{scale[0]}" y="{scale[1]}" z="{scale[2]}"/></transform>'
+    )
+    r = _xml(shape + "</shape>", tmp_path)
+    imported = r.scene["shapes"][0]
+    assert "flip_normals" not in imported and "-smoothed-" in imported["file"]
+    mesh = load_mesh(r.files[imported["file"]].data, "ply")
+    assert np.array_equal(mesh.vertices, original.vertices)
+    world_p = original.vertices @ m[:3, :3].T
+    try:
+        import mitsuba as mi
+
+        mi.set_variant("scalar_rgb")
+        params = mi.traverse(
+            mi.load_dict({"type": "obj", "filename": str(tmp_path / "bare.obj"), "to_world": mi.ScalarTransform4f(m.tolist())})
+        )
+        assert np.allclose(np.array(params["vertex_positions"]).reshape(-1, 3), world_p, atol=1e-6)  # the same order
+        expected = np.array(params["vertex_normals"]).reshape(-1, 3)
+    except ImportError:
+        expected = _angle_weighted_normals(world_p, original.faces)
+    shaded = mesh.normals @ np.linalg.inv(m[:3, :3])  # clfarm's normal transform: the inverse transpose, per row
+    shaded /= np.linalg.norm(shaded, axis=1, keepdims=True)
+    np.testing.assert_allclose(shaded, expected, atol=1e-6)
+    carried = _angle_weighted_normals(original.vertices, original.faces) @ np.linalg.inv(m[:3, :3])
+    carried /= np.linalg.norm(carried, axis=1, keepdims=True)
+    assert np.abs(carried + expected).max() < 0.5  # the old copy's normals: outward, Mitsuba's inward
+    front = mesh.faces[:, [0, 2, 1]]  # clfarm turns a mirrored mesh's triangles (worker/scene_compile.py)
+    q = world_p[front]
+    ng = np.cross(q[:, 1] - q[:, 0], q[:, 2] - q[:, 0])
+    assert (np.einsum("ij,ij->i", ng, expected[front].sum(axis=1)) > 0).all()  # clfarm's front: Mitsuba's normals' side
+    flat = _xml(shape + '<boolean name="face_normals" value="true"/></shape>', tmp_path).scene["shapes"][0]
+    assert flat["flip_normals"] is True and flat["file"] == "bare.obj"  # unturned: the file's winding under the mirror
+    turned = _xml(
+        '<shape type="obj"><string name="filename" value="bare.obj"/><transform name="to_world"><scale value="2"/>'
+        '<rotate x="1" angle="30"/></transform></shape>',
+        tmp_path,
+    ).scene["shapes"][0]
+    assert turned["file"].endswith("-smoothed.ply")
+
+
 def test_face_normals_warns_only_where_the_file_has_normals(tmp_path):
     """face_normals on an OBJ without normals is what clfarm renders (flat: bench/scene_fuzz.py 4015 and 4020 agree with
     Mitsuba), so it is quiet; on one with normals clfarm keeps them, which says so."""

@@ -36,6 +36,7 @@ integrator. This module places the rest:
 
 from __future__ import annotations
 
+import hashlib
 import math
 import posixpath
 
@@ -48,7 +49,7 @@ from ..scene.meshfile import MeshFileError, load_mesh
 from ..scene.plycolors import ply_colors_are_integers, ply_vertex_colors
 from . import mitsuba_uv
 from .errors import ImportRefused
-from .mitsuba_normals import rewritten, wound_against_normals
+from .mitsuba_normals import rewritten, smoothing_depends_on, wound_against_normals
 from .mitsuba_objects import Obj, build
 from .mitsuba_plugins import VERTEX_COLOR, Context, bsdf, emission_checkerboard, integrator, rfilter, rgb, texture
 from .mitsuba_xml import read_scene
@@ -164,6 +165,8 @@ class _MitsubaImport:
             raise ImportRefused(f"{obj.label()}: to_world is singular")
         t = obj.type
         out: dict
+        mirrored_flat = False  # a flat-shaded (face_normals) normal-less mesh under a mirroring to_world
+        smooth_under: np.ndarray | None = None  # the to_world a smoothed copy's normals were computed under
         if t in ("obj", "ply"):
             uri = obj.get("filename", None, ("string",))
             if uri is None:
@@ -176,8 +179,16 @@ class _MitsubaImport:
             if obj.get("face_normals", False, ("boolean",)):
                 if _has_normals(self.source.read(uri, obj.label()), t):  # without them clfarm shades flat: exact
                     self.ctx.warn(obj, "face_normals dropped (the file's vertex normals are used)")
+                elif np.linalg.det(m[:3, :3]) < 0.0:
+                    # Mitsuba's flat normals follow the world-space winding, which a mirror turns: its outside is the
+                    # file's inside, where clfarm keeps the front where to_world sends it (round 8 of scene_fuzz)
+                    mirrored_flat = True
             elif not _has_normals(self.source.read(uri, obj.label()), t):  # Mitsuba smooths it: a copy with its normals
-                out["file"] = self.derive_file(uri, obj.label(), "smoothed.ply", lambda data, fmt=t: rewritten(data, fmt))
+                # smoothed in world space, as Mitsuba does, where to_world changes them (a mirror turns them inward:
+                # bench/scene_fuzz.py round 8, 8014 at 1.08 of Mitsuba's mean): one copy per such transform
+                smooth_under = m if smoothing_depends_on(m) else None
+                suffix = "smoothed.ply" if smooth_under is None else f"smoothed-{_digest(m)}.ply"
+                out["file"] = self.derive_file(uri, obj.label(), suffix, lambda data, fmt=t: rewritten(data, fmt, to_world=smooth_under))
             else:
                 against, _ = wound_against_normals(self.source.read(uri, obj.label()), t)
                 if against:  # Mitsuba's outside follows the normals, clfarm's the winding: a copy wound by the normals
@@ -204,7 +215,7 @@ class _MitsubaImport:
             self.bounds.add(_apply(m, np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], 1) / math.cos(math.pi / 16)))
         else:
             raise ImportRefused(f"{obj.label()}: the shape plugin '{t}' is not supported (obj, ply, rectangle, cube, sphere, disk)")
-        if obj.get("flip_normals", False, ("boolean",)):
+        if obj.get("flip_normals", False, ("boolean",)) != (t in ("obj", "ply") and mirrored_flat):
             out["flip_normals"] = True
         if obj.id is not None:
             out["name"] = obj.id[:200]
@@ -299,9 +310,13 @@ class _MitsubaImport:
                 # Mitsuba reads a PLY's (u, v) as clfarm does; the bitmap's rows are placed for a turned v: the
                 # same mesh with v turned (written beside the scene) carries it
                 uri = obj.get("filename", None, ("string",))
-                if out["file"].endswith(("-rewound.ply", "-smoothed.ply")):  # both: as Mitsuba reads it and v turned
+                # both: as Mitsuba reads it and v turned
+                if out["file"].endswith(("-rewound.ply", "-smoothed.ply")) or smooth_under is not None:
                     out["file"] = self.derive_file(
-                        uri, obj.label(), "rewritten-v-turned.ply", lambda data: rewritten(data, "ply", turn_v=True)
+                        uri,
+                        obj.label(),
+                        "rewritten-v-turned.ply" if smooth_under is None else f"rewritten-{_digest(smooth_under)}-v-turned.ply",
+                        lambda data: rewritten(data, "ply", turn_v=True, to_world=smooth_under),
                     )
                 else:
                     out["file"] = self.derive_file(uri, obj.label(), "v-turned.ply", mitsuba_uv.turned_ply)
@@ -610,6 +625,11 @@ class _MitsubaImport:
         if obj.get("component_format", "float32", ("string",)) == "float16":
             film["half"] = True
         return film
+
+
+def _digest(to_world: np.ndarray) -> str:
+    """A short name for a to_world (the copies of a mesh smoothed under it: `mitsuba_normals.smoothing_depends_on`)."""
+    return hashlib.sha256(np.ascontiguousarray(to_world, np.float64).tobytes()).hexdigest()[:12]
 
 
 def principal_point_shift(sensor: Obj) -> list[float]:

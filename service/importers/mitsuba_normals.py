@@ -63,12 +63,26 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return np.where(length > 0.0, v / np.maximum(length, 1e-300), 0.0)
 
 
-def rewritten(data: bytes, fmt: str, turn_v: bool = False) -> bytes:
+def smoothing_depends_on(to_world: np.ndarray) -> bool:
+    """Whether Mitsuba's smoothed normals of a mesh under ``to_world`` differ from its file's smoothed normals carried
+    by the transform: Mitsuba smooths the world-space mesh (after to_world), and the angle-weighted normals commute
+    only with a rotation times a uniform positive scale. A non-uniform scale or shear tilts them (up to 0.044 on
+    bench/scene_fuzz.py's ball scaled 0.8 × 0.6 × 0.4), a mirror turns them inward (the world-space winding turns)."""
+    linear = np.asarray(to_world, np.float64)[:3, :3]
+    if np.linalg.det(linear) <= 0.0:
+        return True
+    g = linear.T @ linear
+    return not np.allclose(g, np.eye(3) * np.trace(g) / 3.0, rtol=0.0, atol=1e-9 * max(float(np.trace(g)), 1e-300))
+
+
+def rewritten(data: bytes, fmt: str, turn_v: bool = False, to_world: np.ndarray | None = None) -> bytes:
     """A binary PLY of the mesh in ``data`` (an ``fmt`` file) as Mitsuba reads it: without normals, smoothed
-    (`mitsuba_normals`); with them, every triangle wound against its vertex normals turned (two corners swapped:
-    the same surface, its geometric normal on the normals' side); and v turned to 1 − v when ``turn_v``
-    (`mitsuba_uv.turned_ply`'s reason). Positions and uvs as clfarm reads them, exactly; a PLY's vertex colours
-    kept. ValueError: the file cannot be read."""
+    (`mitsuba_normals`; under ``to_world``, Mitsuba's world-space normals carried back into the file's space,
+    n = Mᵀ n_world, which clfarm's inverse-transpose carries forward to n_world: `smoothing_depends_on`); then
+    every triangle wound against its vertex normals turned (two corners swapped: the same surface, its geometric
+    normal on the normals' side: a mirrored normal-less mesh's inward normals turn every triangle); and v turned to
+    1 − v when ``turn_v`` (`mitsuba_uv.turned_ply`'s reason). Positions and uvs as clfarm reads them, exactly; a
+    PLY's vertex colours kept. ValueError: the file cannot be read."""
     try:
         mesh = load_mesh(data, fmt)
     except MeshFileError as e:
@@ -77,9 +91,13 @@ def rewritten(data: bytes, fmt: str, turn_v: bool = False) -> bytes:
         if mesh.uvs is None:
             raise ValueError("the mesh has no texture coordinates for a bitmap")
         mesh.uvs = np.stack([mesh.uvs[:, 0], 1.0 - mesh.uvs[:, 1]], axis=1)
-    if mesh.normals is None:
+    if mesh.normals is None and to_world is None:
         mesh.normals = mitsuba_normals(mesh.vertices, mesh.faces)
     else:
+        if mesh.normals is None:
+            m = np.asarray(to_world, np.float64)
+            world = mitsuba_normals(mesh.vertices @ m[:3, :3].T + m[:3, 3], mesh.faces)
+            mesh.normals = _unit(world @ m[:3, :3])  # Mᵀ n per row
         p = mesh.vertices[mesh.faces]
         ng = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
         against = np.einsum("ij,ij->i", ng, mesh.normals[mesh.faces].sum(axis=1)) < 0.0
