@@ -738,8 +738,21 @@ def render_ours(path: Path, spp: int, seed: int, folder: Path) -> tuple[np.ndarr
 
 
 def _blocks(a: np.ndarray, k: int = 8) -> np.ndarray:
+    """The means of k×k blocks, the last row and column of blocks as wide as the image leaves them (a 28-pixel crop's
+    last 4 columns are a block too: round 8's 8043 held all its light there, and blocks cut at 24 saw a black image)."""
     h, w, c = a.shape
-    return a[: h // k * k, : w // k * k].reshape(h // k, k, w // k, k, c).mean(axis=(1, 3))
+    hb, wb = -(-h // k), -(-w // k)
+    padded = np.full((hb * k, wb * k, c), np.nan)
+    padded[:h, :w] = a
+    return np.nanmean(padded.reshape(hb, k, wb, k, c), axis=(1, 3))
+
+
+def _block_weights(shape: tuple[int, ...], k: int = 8) -> np.ndarray:
+    """(blocks_y, blocks_x, 1): each block's share of the image's pixels (the image mean is their weighted sum)."""
+    h, w = shape[:2]
+    rows = np.minimum(k, h - k * np.arange(-(-h // k)))
+    cols = np.minimum(k, w - k * np.arange(-(-w // k)))
+    return (rows[:, None] * cols[None, :] / (h * w))[..., None]
 
 
 def compare(ours: list[np.ndarray], theirs: list[np.ndarray]) -> dict:
@@ -755,9 +768,9 @@ def compare(ours: list[np.ndarray], theirs: list[np.ndarray]) -> dict:
     rel = lambda x: x / (bm + soft)  # noqa: E731
     noise = np.sqrt((rel(do) ** 2 + rel(dm) ** 2).mean() / 4)
     err = np.sqrt((rel(bo - bm) ** 2).mean())
-    n_blocks = bo.shape[0] * bo.shape[1]
+    share = _block_weights(o.shape)
     mo, mm = o.mean(axis=(0, 1)), m.mean(axis=(0, 1))
-    sigma = np.sqrt(((do**2 + dm**2) / 4).sum(axis=(0, 1))) / n_blocks
+    sigma = np.sqrt((share**2 * (do**2 + dm**2) / 4).sum(axis=(0, 1)))  # the image mean's, from the blocks' noise
     return {
         "means_ours": mo.tolist(),
         "means_mitsuba": mm.tolist(),
