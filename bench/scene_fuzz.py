@@ -31,7 +31,15 @@ ldsampler samplers (clfarm renders Sobol': only the noise may change), mitchell 
 filters, hide_emitters, a constant sky with a sun-like directional light, 17×9 and 1:3 films, max_depth 1-3 and
 rr_depth 1-2 more often; no normal maps (round 5's documented difference). The seventh (7000+): bitmap alphas on
 roughconductors and roughdielectrics, bitmap area radiance, envmaps with a one- or two-texel sun, narrow spot lights,
-emitters 10^±2 apart in power, principal point offsets. ``--only 3,7`` reruns scenes by index.
+emitters 10^±2 apart in power, principal point offsets. The eighth (8000+; `odd_transform`, `crop`, `textured_radiance`):
+half the shapes but spheres under a mirroring scale (one or three axes), a sheared 16-number matrix, a 9-number matrix
+or a six-step chain; half the films of 48+ pixels cropped (a window of 24+ pixels anywhere), a third of the perspective
+and thin-lens sensors given a focal_length instead of a fov; a fifth of the BSDFs a float or a uniform spectrum grey,
+a third of the conductors Mitsuba's default (no material: a mirror), a bitmap or checkerboard under half the plastics
+on uv shapes, the PLY's diffuse its float vertex colours (a ``mesh_attribute``), one shape in ten no BSDF; textured
+radiance (a bitmap, scaled or not, or a checkerboard of colours <= 1) on emitting objects and some overhead panels,
+spots without a beam_width (Mitsuba's 3/4 of the cutoff); two in five integrators ``direct`` (emitter_samples /
+bsdf_samples in a third); no masks. ``--only 3,7`` reruns scenes by index.
 """
 
 from __future__ import annotations
@@ -69,6 +77,7 @@ class Draft:
     fifth: bool = False  # and the fifth's (seeds from 5000): two-BSDF twosided on open shapes, anisotropy, normal maps, ...
     sixth: bool = False  # and the sixth's (seeds from 6000): masks, lights inside glass, edge-on emitters, samplers, filters, ...
     seventh: bool = False  # and the seventh's (seeds from 7000): bitmap roughness and radiance, a sun spot, narrow spots, shifts
+    eighth: bool = False  # and the eighth's (seeds from 8000): mirrored/sheared/matrix transforms, crops, focal lengths, direct, ...
     eye: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the camera's origin (the sixth round's edge-on emitters face across it)
     notes: list[str] = field(default_factory=list)
 
@@ -134,8 +143,9 @@ def uv_sphere_obj(n_u: int = 16, n_v: int = 8, style: str = "plain") -> str:
     return "\n".join(lines + faces) + "\n"
 
 
-def prism_ply() -> str:
-    """A flat-shaded triangular prism (each face its own vertices, face normals, uvs) as ASCII PLY."""
+def prism_ply(colours: np.random.Generator | None = None) -> str:
+    """A flat-shaded triangular prism (each face its own vertices, face normals, uvs) as ASCII PLY; ``colours``: with
+    float red/green/blue per vertex (the eighth round's ``mesh_attribute`` reflectance), drawn from that generator."""
     tri = [(-1.0, -1.0), (1.0, -1.0), (0.0, 1.0)]
     verts, faces = [], []
 
@@ -157,10 +167,14 @@ def prism_ply() -> str:
         for x, y in order:
             verts.append((x, y, z, *n, (x + 1) / 2, (y + 1) / 2))
         faces.append((base, base + 1, base + 2))
+    names = ["x", "y", "z", "nx", "ny", "nz", "u", "v"]
+    if colours is not None:
+        names += ["red", "green", "blue"]
+        verts = [(*v, *colours.uniform(0.05, 0.95, 3)) for v in verts]
     head = (
         "ply\nformat ascii 1.0\n"
         f"element vertex {len(verts)}\n"
-        + "".join(f"property float {p}\n" for p in ("x", "y", "z", "nx", "ny", "nz", "u", "v"))
+        + "".join(f"property float {p}\n" for p in names)
         + f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
     )
     body = "".join(" ".join(f"{c:.6f}" for c in v) + "\n" for v in verts)
@@ -214,7 +228,10 @@ def roughness_image(rng: np.random.Generator) -> np.ndarray:
 
 
 def transform(d: Draft, kind: str, centre: tuple[float, float, float], size: float) -> str:
-    """to_world: a scale (non-uniform except for spheres), a rotation about a random axis, then the centre."""
+    """to_world: a scale (non-uniform except for spheres), a rotation about a random axis, then the centre; the eighth
+    round's `odd_transform` on half the other shapes."""
+    if d.eighth and kind != "sphere" and d.chance(0.5):
+        return odd_transform(d, centre, size)
     if kind == "sphere":
         sc = f'<scale value="{size:.4g}"/>'
     else:
@@ -225,6 +242,51 @@ def transform(d: Draft, kind: str, centre: tuple[float, float, float], size: flo
     rot = f'<rotate x="{axis[0]:.4f}" y="{axis[1]:.4f}" z="{axis[2]:.4f}" angle="{d.u(-180, 180):.1f}"/>'
     tr = f'<translate x="{centre[0]:.4g}" y="{centre[1]:.4g}" z="{centre[2]:.4g}"/>'
     return f'<transform name="to_world">{sc}{rot}{tr}</transform>'
+
+
+def odd_transform(d: Draft, centre: tuple[float, float, float], size: float) -> str:
+    """The eighth round's to_worlds: ``mirror`` (a scale with one or three negative factors: the winding turns, the
+    normals' transform does not), ``shear`` (a 16-number matrix T·R·H·S, H a shear of up to 0.4), ``matrix9`` (a
+    3×3 R·S then a translate) or ``chain`` (six steps: two rotations, a scale between translations)."""
+    kind = d.pick(("mirror", "mirror", "shear", "matrix9", "chain"))
+    s = np.array([size * d.u(0.6, 1.4) for _ in range(3)])
+    axis = d.rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    angle = math.radians(d.u(-180, 180))
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    rot = np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * k @ k  # Rodrigues
+    tr = f'<translate x="{centre[0]:.4g}" y="{centre[1]:.4g}" z="{centre[2]:.4g}"/>'
+    if kind == "mirror":
+        flips = d.pick(((-1, 1, 1), (1, -1, 1), (1, 1, -1), (-1, -1, -1)))
+        s *= flips
+        d.notes.append(f"xf:mirror{''.join('xyz'[i] for i in range(3) if flips[i] < 0)}")
+        return (
+            f'<transform name="to_world"><scale x="{s[0]:.4g}" y="{s[1]:.4g}" z="{s[2]:.4g}"/>'
+            f'<rotate x="{axis[0]:.4f}" y="{axis[1]:.4f}" z="{axis[2]:.4f}" angle="{math.degrees(angle):.1f}"/>{tr}</transform>'
+        )
+    if kind == "chain":
+        b = d.rng.normal(size=3)
+        b /= np.linalg.norm(b)
+        off = [d.u(-0.3, 0.3) for _ in range(3)]
+        d.notes.append("xf:chain")
+        return (
+            f'<transform name="to_world"><translate x="{off[0]:.3g}" y="{off[1]:.3g}" z="{off[2]:.3g}"/>'
+            f'<rotate x="{axis[0]:.4f}" y="{axis[1]:.4f}" z="{axis[2]:.4f}" angle="{math.degrees(angle):.1f}"/>'
+            f'<scale x="{s[0]:.4g}" y="{s[1]:.4g}" z="{s[2]:.4g}"/>'
+            f'<rotate x="{b[0]:.4f}" y="{b[1]:.4f}" z="{b[2]:.4f}" angle="{d.u(-180, 180):.1f}"/>'
+            f'<translate x="{-off[0]:.3g}" y="{-off[1]:.3g}" z="{-off[2]:.3g}"/>{tr}</transform>'
+        )
+    h = np.eye(3)
+    i, j = d.pick(((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1)))
+    h[i, j] = d.u(-0.4, 0.4)
+    lin = rot @ (h if kind == "shear" else np.eye(3)) @ np.diag(s)
+    if kind == "matrix9":
+        d.notes.append("xf:matrix9")
+        return f'<transform name="to_world"><matrix value="{" ".join(f"{v:.6g}" for v in lin.ravel())}"/>{tr}</transform>'
+    m = np.eye(4)
+    m[:3, :3], m[:3, 3] = lin, centre
+    d.notes.append("xf:shear")
+    return f'<transform name="to_world"><matrix value="{" ".join(f"{v:.6g}" for v in m.ravel())}"/></transform>'
 
 
 def texture(d: Draft, name: str) -> str:
@@ -308,11 +370,21 @@ def bsdf(d: Draft, shape: str) -> str:
     if kind == "diffuse":
         textured = shape in UV_SHAPES or (d.widest and shape in ("cube", "sphere"))
         refl = texture(d, "reflectance") if textured and d.chance(0.4) else f'<rgb name="reflectance" value="{_colour(d)}"/>'
+        if d.eighth and "texture" not in refl and d.chance(0.4):  # a grey as a float or a uniform spectrum
+            tag = d.pick(("float", "spectrum"))
+            refl = f'<{tag} name="reflectance" value="{d.u(0.1, 0.9):.3g}"/>'
+            d.notes.append(f"mat:{tag}-reflectance")
+        if d.eighth and shape == "ply" and d.chance(0.5):  # Mitsuba's mesh_attribute vertex_color (float colours)
+            refl = '<texture type="mesh_attribute" name="reflectance"><string name="name" value="vertex_color"/></texture>'
+            d.notes.append("mat:vertex-colours")
         if "texture" in refl and shape in ("cube", "sphere"):
             d.notes.append(f"{shape}:uvs-differ")
         body = f'<bsdf type="diffuse">{refl}</bsdf>'
     elif kind == "conductor":
         body = f'<bsdf type="conductor">{metal(d)}{tint(d, "specular_reflectance")}</bsdf>'
+        if d.eighth and d.chance(0.35):  # no material: Mitsuba's default ("none", a perfect mirror), tinted or not
+            body = f'<bsdf type="conductor">{_colour_or_none(d, "specular_reflectance")}</bsdf>'
+            d.notes.append("mat:mirror")
     elif kind == "roughconductor":
         body = f'<bsdf type="roughconductor">{metal(d)}{rough(d, shape, anisotropic=True)}{tint(d, "specular_reflectance")}</bsdf>'
     elif kind == "dielectric":
@@ -324,9 +396,12 @@ def bsdf(d: Draft, shape: str) -> str:
     else:
         nl = str(d.chance(0.3)).lower()
         extra = rough(d, shape, textured=False) if kind == "roughplastic" else ""
+        base = f'<rgb name="diffuse_reflectance" value="{_colour(d)}"/>'
+        if d.eighth and shape in UV_SHAPES and d.chance(0.5):  # a bitmap or checkerboard base under the coat
+            base = texture(d, "diffuse_reflectance")
+            d.notes.append(f"mat:{kind}-texture")
         body = (
-            f'<bsdf type="{kind}"><rgb name="diffuse_reflectance" value="{_colour(d)}"/>'
-            f'<boolean name="nonlinear" value="{nl}"/>{ior(d)}{extra}{tint(d, "specular_reflectance")}</bsdf>'
+            f'<bsdf type="{kind}">{base}' f'<boolean name="nonlinear" value="{nl}"/>{ior(d)}{extra}{tint(d, "specular_reflectance")}</bsdf>'
         )
     reflective = ("diffuse", "conductor", "roughconductor", "plastic", "roughplastic")
     if d.fifth and kind in reflective and d.chance(0.7 if shape in ("rectangle", "disk") else 0.3):
@@ -340,7 +415,11 @@ def bsdf(d: Draft, shape: str) -> str:
     elif kind in ("diffuse", "conductor", "roughconductor", "plastic", "roughplastic") and d.chance(0.3):
         body = f'<bsdf type="twosided">{body}</bsdf>'
     d.notes.append(f"{shape}:{kind}{'(2s)' if 'twosided' in body else ''}")
-    if d.sixth and kind in reflective and shape in ("rectangle", "disk", "obj", "ply", "cube") and d.chance(0.3) and shape != "disk":
+    if d.eighth and d.chance(0.1):  # no BSDF at all: Mitsuba's default, a one-sided diffuse 0.5
+        d.notes[-1] = f"{shape}:mat:none"
+        return ""
+    maskable = ("rectangle", "obj", "ply", "cube")  # (not the eighth round's: masks are Mitsuba's documented difference)
+    if d.sixth and not d.eighth and kind in reflective and shape in maskable + ("disk",) and d.chance(0.3) and shape != "disk":
         body = mask(d, body)  # (a disk's drawn too, the other scenes unchanged: the importer refuses a mask on a disk)
     if d.fifth and not d.sixth and shape in ("rectangle", "ply") and d.chance(0.3):  # a normal map on flat faces (exact there)
         d.files["nrm.png"] = normal_map_image(d.rng)
@@ -351,6 +430,10 @@ def bsdf(d: Draft, shape: str) -> str:
         )
         d.notes.append("normalmap")
     return body
+
+
+def _colour_or_none(d: Draft, name: str) -> str:
+    return f'<rgb name="{name}" value="{_colour(d, 0.5, 1.0)}"/>' if d.chance(0.5) else ""
 
 
 def glass_tints(d: Draft, same: bool = False) -> str:
@@ -466,8 +549,8 @@ def shape(d: Draft, centre: tuple[float, float, float], size: float) -> str:
             style += "+face_normals"
         if style != "plain":
             d.notes.append(f"obj:{style}")
-    if kind == "ply":
-        d.files["prism.ply"] = prism_ply().encode()
+    if kind == "ply":  # the eighth round's with vertex colours (read only by a mesh_attribute reflectance)
+        d.files["prism.ply"] = prism_ply(colours=d.rng if d.eighth else None).encode()
     flippable = ("rectangle", "disk") if not d.wide else ("rectangle", "disk", "cube", "obj", "ply", "sphere")
     flip = '<boolean name="flip_normals" value="true"/>' if kind in flippable and d.chance(0.2) else ""
     if flip:
@@ -481,6 +564,8 @@ def shape(d: Draft, centre: tuple[float, float, float], size: float) -> str:
     if d.wide and d.chance(0.25 if d.fifth else 0.15):  # the object emits too (an area emitter on it)
         glow = f'<emitter type="area"><rgb name="radiance" value="{_colour(d, 0.5, 3)}"/></emitter>'
         d.notes.append(f"{kind}:emits")
+        if d.eighth and kind != "sphere" and d.chance(0.6):  # a textured radiance on the object (round 7: overhead only)
+            glow = f'<emitter type="area">{textured_radiance(d)}</emitter>'
     material = '<ref id="shared"/>' if d.wider and "shared" in d.files and d.chance(0.5) else None
     if material:
         d.notes.append(f"{kind}:shared")
@@ -494,6 +579,25 @@ def power(d: Draft) -> float:
         d.notes.append(f"power{f:.2g}")
         return f
     return 1.0
+
+
+def textured_radiance(d: Draft) -> str:
+    """The eighth round's textured area radiance: a bitmap (nearest or bilinear, a to_uv scale sometimes) or a
+    checkerboard of colours within [0, 1] (Mitsuba's RGB variants refuse more) with a to_uv scale."""
+    if d.chance(0.5):
+        d.files["glow.png"] = texture_image(d.rng)
+        scale = f'<transform name="to_uv"><scale x="{d.u(1, 2.5):.3g}" y="{d.u(1, 2.5):.3g}"/></transform>' if d.chance(0.4) else ""
+        d.notes.append("emit:radiance-bitmap")
+        return (
+            f'<texture type="bitmap" name="radiance"><string name="filename" value="glow.png"/>'
+            f'<string name="filter_type" value="{d.pick(("nearest", "bilinear"))}"/>{scale}</texture>'
+        )
+    d.notes.append("emit:radiance-checks")
+    return (
+        f'<texture type="checkerboard" name="radiance"><rgb name="color0" value="{_colour(d, 0.3, 1.0)}"/>'
+        f'<rgb name="color1" value="{_colour(d, 0.0, 0.3)}"/>'
+        f'<transform name="to_uv"><scale x="{int(d.rng.integers(1, 5))}" y="{int(d.rng.integers(1, 5))}"/></transform></texture>'
+    )
 
 
 def emitter(d: Draft, kind: str) -> str:
@@ -511,6 +615,9 @@ def emitter(d: Draft, kind: str) -> str:
                 f'<string name="filter_type" value="{d.pick(("nearest", "bilinear"))}"/></texture>'
             )
             d.notes.append("radiance-bitmap")
+        if d.eighth and d.chance(0.4):  # a checkerboard (or scaled bitmap) radiance, colours <= 1: a larger, nearer panel
+            radiance = textured_radiance(d)
+            w, h, y = w * 1.5, h * 1.5, d.u(2.2, 3)
         return (
             f'<shape type="rectangle"><transform name="to_world"><scale x="{w:.3g}" y="{h:.3g}"/>'
             f'<rotate x="1" angle="90"/><translate x="{x:.3g}" y="{y:.3g}" z="{z:.3g}"/></transform>'
@@ -529,10 +636,16 @@ def emitter(d: Draft, kind: str) -> str:
         i = d.u(20, 60) * scale
         if cut < 10:
             d.notes.append(f"spot{cut:.2g}")
+        aim = (d.u(-0.5, 0.5), d.u(-0.5, 0.5)) if not d.eighth else None  # (the earlier rounds' order of draws)
+        beam = f'<float name="beam_width" value="{cut * d.u(0.4, 0.9):.3g}"/>'
+        if d.eighth and d.chance(0.4):  # Mitsuba's default beam_width, 3/4 of the cutoff
+            beam = ""
+            d.notes.append("emit:spot-default-beam")
+        tx, tz = aim if aim is not None else (d.u(-0.5, 0.5), d.u(-0.5, 0.5))
         return (
-            f'<emitter type="spot"><transform name="to_world"><lookat origin="{_rgb(p)}" target="{d.u(-0.5, 0.5):.3g}, 0, '
-            f'{d.u(-0.5, 0.5):.3g}" up="0, 1, 0"/></transform><rgb name="intensity" value="{_rgb([i] * 3)}"/>'
-            f'<float name="cutoff_angle" value="{cut:.3g}"/><float name="beam_width" value="{cut * d.u(0.4, 0.9):.3g}"/></emitter>'
+            f'<emitter type="spot"><transform name="to_world"><lookat origin="{_rgb(p)}" target="{tx:.3g}, 0, '
+            f'{tz:.3g}" up="0, 1, 0"/></transform><rgb name="intensity" value="{_rgb([i] * 3)}"/>'
+            f'<float name="cutoff_angle" value="{cut:.3g}"/>{beam}</emitter>'
         )
     if kind == "directional":
         v = (d.u(-1, 1), -d.u(0.5, 1.5), d.u(-1, 1))
@@ -557,6 +670,17 @@ def emitter(d: Draft, kind: str) -> str:
         f'<emitter type="envmap"><string name="filename" value="sky.exr"/><float name="scale" value="{d.u(0.5, 1.5) * scale:.3g}"/>'
         f'<transform name="to_world">{turn}</transform></emitter>'
     )
+
+
+def crop(d: Draft, width: int, height: int) -> str:
+    """The eighth round's crop window (half the films at least 48 pixels each way): at least 24×24 pixels, anywhere."""
+    if not (d.eighth and min(width, height) >= 48 and d.chance(0.5)):
+        return ""
+    cw, ch = int(d.rng.integers(24, width - 7)), int(d.rng.integers(24, height - 7))
+    x0, y0 = int(d.rng.integers(0, width - cw + 1)), int(d.rng.integers(0, height - ch + 1))
+    d.notes.append(f"cam:crop{cw}x{ch}+{x0}+{y0}")
+    window = (("crop_offset_x", x0), ("crop_offset_y", y0), ("crop_width", cw), ("crop_height", ch))
+    return "".join(f'<integer name="{k}" value="{v}"/>' for k, v in window)
 
 
 def sensor(d: Draft, spp: int, width: int, height: int) -> str:
@@ -598,18 +722,25 @@ def sensor(d: Draft, spp: int, width: int, height: int) -> str:
             f'<transform name="to_world"><scale x="{half:.3g}" y="{half:.3g}"/>'
             f'<lookat origin="{_rgb(origin)}" target="{_rgb(target)}" up="{up}"/></transform>'
             f'<sampler type="{sampler}"><integer name="sample_count" value="{spp}"/><integer name="seed" value="$seed"/></sampler>'
-            f'<film type="hdrfilm"><integer name="width" value="{width}"/><integer name="height" value="{height}"/>{filt}</film></sensor>'
+            f'<film type="hdrfilm"><integer name="width" value="{width}"/><integer name="height" value="{height}"/>'
+            f"{crop(d, width, height)}{filt}</film></sensor>"
         )
     if d.seventh and kind == "perspective" and d.chance(0.5):  # a shift lens (Mitsuba's thinlens refuses one)
         ox, oy = d.u(-0.3, 0.3), d.u(-0.3, 0.3)
         lens += f'<float name="principal_point_offset_x" value="{ox:.3g}"/><float name="principal_point_offset_y" value="{oy:.3g}"/>'
         d.notes.append(f"ppo({ox:.2g},{oy:.2g})")
+    fov = f'<float name="fov" value="{d.u(35, 60):.3g}"/><string name="fov_axis" value="{axis}"/>'
+    if d.eighth and d.chance(0.35):  # Mitsuba's focal_length (a 36x24 mm film's diagonal), in place of fov
+        f = d.u(28, 70)
+        fov = f'<string name="focal_length" value="{f:.3g}mm"/>'
+        d.notes.append(f"cam:focal{f:.0f}mm")
     return (
-        f'<sensor type="{kind}"><float name="fov" value="{d.u(35, 60):.3g}"/><string name="fov_axis" value="{axis}"/>'
+        f'<sensor type="{kind}">{fov}'
         f'<float name="near_clip" value="{near:.3g}"/>{lens}'
         f'<transform name="to_world"><lookat origin="{_rgb(origin)}" target="{_rgb(target)}" up="{up}"/></transform>'
         f'<sampler type="{sampler}"><integer name="sample_count" value="{spp}"/><integer name="seed" value="$seed"/></sampler>'
-        f'<film type="hdrfilm"><integer name="width" value="{width}"/><integer name="height" value="{height}"/>{filt}</film></sensor>'
+        f'<film type="hdrfilm"><integer name="width" value="{width}"/><integer name="height" value="{height}"/>'
+        f"{crop(d, width, height)}{filt}</film></sensor>"
     )
 
 
@@ -623,6 +754,7 @@ def generate(seed: int, spp: int) -> Draft:
         fifth=seed >= 5000,
         sixth=seed >= 6000,
         seventh=seed >= 7000,
+        eighth=seed >= 8000,
     )
     films = ((64, 64), (96, 64)) if not d.fifth else ((64, 64), (96, 64), (64, 96), (80, 48))
     if d.sixth:  # tiny and 1:3 films too
@@ -634,9 +766,17 @@ def generate(seed: int, spp: int) -> Draft:
     hide = d.sixth and d.chance(0.15)
     d.notes.append(f"depth{depth}/rr{rr}" + ("/hide_emitters" if hide else ""))
     hidden = '<boolean name="hide_emitters" value="true"/>' if hide else ""
-    d.parts.append(
-        f'<integrator type="path"><integer name="max_depth" value="{depth}"/><integer name="rr_depth" value="{rr}"/>{hidden}</integrator>'
-    )
+    if d.eighth and d.chance(0.4):  # Mitsuba's direct integrator (the importer: the path tracer at max_depth 2)
+        samples = "".join(
+            f'<integer name="{k}" value="{int(d.rng.integers(1, 4))}"/>' for k in ("emitter_samples", "bsdf_samples") if d.chance(0.3)
+        )
+        d.notes[-1] = "int:direct" + ("/hide_emitters" if hide else "") + ("/samples" if samples else "")
+        d.parts.append(f'<integrator type="direct">{samples}{hidden}</integrator>')
+    else:
+        d.parts.append(
+            f'<integrator type="path"><integer name="max_depth" value="{depth}"/><integer name="rr_depth" value="{rr}"/>'
+            f"{hidden}</integrator>"
+        )
     d.parts.append(sensor(d, spp, width, height))
     floor = f'<rgb name="reflectance" value="{_colour(d, 0.3, 0.8)}"/>' if d.chance(0.6) else texture(d, "reflectance")
     d.parts.append(
