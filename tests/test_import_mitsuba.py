@@ -263,6 +263,42 @@ def test_a_mirrored_or_stretched_mesh_without_normals_is_smoothed_in_world_space
     assert turned["file"].endswith("-smoothed.ply")
 
 
+def test_a_sphere_under_a_mirroring_to_world_faces_inward_as_mitsubas(tmp_path):
+    """Mitsuba 3.9.1's sphere under a negative uniform scale faces inward (its si.n points into the sphere: a one-sided
+    diffuse one is black from outside), where clfarm's front stays where to_world sends it, outside (round 8 of
+    bench/scene_fuzz.py, probed: 1.10 of Mitsuba's mean): imported with flip_normals turned. Rendered alone under a
+    white environment, the mirrored one-sided sphere is black (the back of a one-sided diffuse), the plain one its
+    albedo (a convex diffuse object's closed form), as Mitsuba renders them where it is installed."""
+    from worker.render import render_frame
+
+    sensor = (
+        '<sensor type="perspective"><float name="fov" value="20"/><transform name="to_world">'
+        '<lookat origin="0, 0, 4" target="0, 0, 0" up="0, 1, 0"/></transform><sampler type="independent">'
+        '<integer name="sample_count" value="16"/></sampler><film type="hdrfilm"><integer name="width" value="8"/>'
+        '<integer name="height" value="8"/><rfilter type="box"/></film></sensor><emitter type="constant"/><integrator type="path"/>'
+    )
+    centre = {}
+    for scale in (0.8, -0.8):
+        body = (
+            f'{sensor}<shape type="sphere"><transform name="to_world"><scale value="{scale}"/></transform>'
+            '<bsdf type="diffuse"><rgb name="reflectance" value="0.7, 0.4, 0.2"/></bsdf></shape>'
+        )
+        shape = _xml(body, tmp_path).scene["shapes"][0]
+        assert shape.get("flip_normals", False) is (scale < 0)
+        image, _ = render_frame(validate_scene(_xml(body, tmp_path).scene), None)
+        centre[scale] = image.rgba[2:6, 2:6, :3].mean(axis=(0, 1))  # pixels well inside the sphere's disc
+        try:
+            import mitsuba as mi
+
+            mi.set_variant("scalar_rgb")
+            theirs = np.array(mi.render(mi.load_file(str(tmp_path / "s.xml"))))[2:6, 2:6, :3].mean(axis=(0, 1))
+            np.testing.assert_allclose(centre[scale], theirs, atol=0.02)
+        except ImportError:
+            pass
+    np.testing.assert_allclose(centre[0.8], [0.7, 0.4, 0.2], atol=0.02)
+    np.testing.assert_allclose(centre[-0.8], 0.0, atol=1e-6)
+
+
 def test_face_normals_warns_only_where_the_file_has_normals(tmp_path):
     """face_normals on an OBJ without normals is what clfarm renders (flat: bench/scene_fuzz.py 4015 and 4020 agree with
     Mitsuba), so it is quiet; on one with normals clfarm keeps them, which says so."""

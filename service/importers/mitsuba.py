@@ -165,7 +165,7 @@ class _MitsubaImport:
             raise ImportRefused(f"{obj.label()}: to_world is singular")
         t = obj.type
         out: dict
-        mirrored_flat = False  # a flat-shaded (face_normals) normal-less mesh under a mirroring to_world
+        mirrored_flat = False  # a face_normals mesh without normals, or a sphere, under a mirroring to_world: turned
         smooth_under: np.ndarray | None = None  # the to_world a smoothed copy's normals were computed under
         if t in ("obj", "ply"):
             uri = obj.get("filename", None, ("string",))
@@ -206,6 +206,10 @@ class _MitsubaImport:
             if s.max() - s.min() > 1e-6 * s.max():
                 raise ImportRefused(f"{obj.label()}: to_world scales unevenly; clfarm's sphere takes only a uniform scale")
             out = {"type": "sphere", "center": list(centre), "radius": radius, "transform": [{"matrix": _rows(m)}]}
+            # Mitsuba's sphere under a mirroring to_world (a negative uniform scale) faces inward: its normals turn with
+            # the mirror (probed: si.n points into the sphere; a one-sided diffuse one is black from outside), where
+            # clfarm's front stays where to_world sends it, outside (bench/scene_fuzz.py round 8: 1.10 of Mitsuba's mean)
+            mirrored_flat = bool(np.linalg.det(m[:3, :3]) < 0.0)
             c = _apply(m, [centre])[0]
             r = radius * s.max()
             self.bounds.add([c - r, c + r])
@@ -215,7 +219,7 @@ class _MitsubaImport:
             self.bounds.add(_apply(m, np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], 1) / math.cos(math.pi / 16)))
         else:
             raise ImportRefused(f"{obj.label()}: the shape plugin '{t}' is not supported (obj, ply, rectangle, cube, sphere, disk)")
-        if obj.get("flip_normals", False, ("boolean",)) != (t in ("obj", "ply") and mirrored_flat):
+        if obj.get("flip_normals", False, ("boolean",)) != mirrored_flat:
             out["flip_normals"] = True
         if obj.id is not None:
             out["name"] = obj.id[:200]
