@@ -655,6 +655,12 @@ def test_a_bitmapped_or_anisotropic_cube_is_mitsubas_cube_mesh(tmp_path):
     checks = '<bsdf type="diffuse"><texture type="checkerboard" name="reflectance"/></bsdf>'
     shapes = [_xml(f'<shape type="cube">{b}</shape>', tmp_path).scene["shapes"][0] for b in (bitmap, aniso, checks)]
     assert [s["type"] for s in shapes] == ["mesh", "mesh", "box"]  # a checkerboard reads the box's (u, v) as Mitsuba's
+    # round 8 (8181: blocks 14.8x): the anisotropy on a two-BSDF twosided's back face (a flipped cube shows it outside)
+    plastic = '<bsdf type="roughplastic"><float name="alpha" value="0.2"/></bsdf>'
+    back = _xml(f'<shape type="cube"><bsdf type="twosided">{plastic}{aniso}</bsdf></shape>', tmp_path).scene["shapes"][0]
+    assert back["type"] == "mesh" and back["vertices"] == shapes[1]["vertices"] and back["uvs"] == shapes[1]["uvs"]
+    both_iso = _xml(f'<shape type="cube"><bsdf type="twosided">{plastic}{checks}</bsdf></shape>', tmp_path).scene["shapes"][0]
+    assert both_iso["type"] == "box"
     assert shapes[0]["vertices"] == shapes[1]["vertices"] and len(shapes[0]["indices"]) == 12
     assert shapes[0]["uvs"] == [[u, 1 - v] for u, v in shapes[1]["uvs"]]  # a bitmap's rows: v turned, as a rectangle's
     assert not [w for w in _xml(f'<shape type="cube">{bitmap}</shape>', tmp_path).warnings if "parameterises" in w]

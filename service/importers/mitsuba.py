@@ -689,8 +689,12 @@ IMAGE_FIELDS = ("reflectance", "kd", "diffuse_reflectance", "normal_map", "opaci
 
 
 def _anisotropic(material, materials: dict) -> bool:
-    """Whether the material's roughness is anisotropic (its tangent follows the surface's (u, v))."""
-    return "alpha_u" in _surface_of(material, materials)
+    """Whether the material's roughness is anisotropic (its tangent follows the surface's (u, v)), on either face of a
+    two_sided with a back (bench/scene_fuzz.py round 8, 8181: a flipped cube's anisotropic back face, seen from
+    outside, rendered on clfarm's box: blocks 14.8× the noise)."""
+    m = materials.get(material, {}) if isinstance(material, str) else material
+    back = m.get("back") if m.get("type") == "two_sided" else None
+    return "alpha_u" in _surface_of(material, materials) or (isinstance(back, dict) and "alpha_u" in back)
 
 
 # Mitsuba 3.9.1's `cube` mesh (mi.traverse of the plugin): per face (its outward normal) its four corners, whose
