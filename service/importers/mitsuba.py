@@ -36,6 +36,7 @@ integrator. This module places the rest:
 
 from __future__ import annotations
 
+import hashlib
 import math
 import posixpath
 
@@ -48,7 +49,7 @@ from ..scene.meshfile import MeshFileError, load_mesh
 from ..scene.plycolors import ply_colors_are_integers, ply_vertex_colors
 from . import mitsuba_uv
 from .errors import ImportRefused
-from .mitsuba_normals import rewritten, wound_against_normals
+from .mitsuba_normals import rewritten, smoothing_depends_on, wound_against_normals
 from .mitsuba_objects import Obj, build
 from .mitsuba_plugins import VERTEX_COLOR, Context, bsdf, emission_checkerboard, integrator, rfilter, rgb, texture
 from .mitsuba_xml import read_scene
@@ -116,12 +117,14 @@ class _MitsubaImport:
             raise ImportRefused(f"{self.label}: {len(shapes)} shapes exceed the limit max_shapes={self.limits.max_shapes}")
         self._mesh_bounds()  # every mesh file read once here: its reader's warnings (ignored OBJ lines, concave polygons)
         for m in materials.values():  # a vertex-colour material's shapes hold their own copies (_vertex_colors)
-            if m.get("reflectance") == VERTEX_COLOR:
-                m["reflectance"] = [1.0, 1.0, 1.0]
+            for face in [m] + [m[k] for k in ("bsdf", "back") if m.get("type") == "two_sided" and isinstance(m.get(k), dict)]:
+                if face.get("reflectance") == VERTEX_COLOR:
+                    face["reflectance"] = [1.0, 1.0, 1.0]
         scene: dict = {"name": posixpath.basename(self.label)[:200], "materials": materials, "shapes": shapes, "lights": lights}
         sensors = [o for o in objects if o.tag == "sensor"]
         integ = [o for o in objects if o.tag == "integrator"]
-        scene["integrator"] = integrator(integ[0] if integ else None, self.ctx, self.limits.max_depth)
+        delta = tuple(o.type for o in objects if o.tag == "emitter" and o.type in ("point", "spot", "directional"))
+        scene["integrator"] = integrator(integ[0] if integ else None, self.ctx, self.limits.max_depth, delta)
         if scene["integrator"].get("hide_emitters"):
             self._warn_spheres_behind_hidden_emitters(integ[0], [o for o in objects if o.tag == "shape"], shapes)
         camera, film, sampler = self._sensor(sensors)
@@ -162,6 +165,8 @@ class _MitsubaImport:
             raise ImportRefused(f"{obj.label()}: to_world is singular")
         t = obj.type
         out: dict
+        mirrored_flat = False  # a face_normals mesh without normals, or a sphere, under a mirroring to_world: turned
+        smooth_under: np.ndarray | None = None  # the to_world a smoothed copy's normals were computed under
         if t in ("obj", "ply"):
             uri = obj.get("filename", None, ("string",))
             if uri is None:
@@ -174,8 +179,16 @@ class _MitsubaImport:
             if obj.get("face_normals", False, ("boolean",)):
                 if _has_normals(self.source.read(uri, obj.label()), t):  # without them clfarm shades flat: exact
                     self.ctx.warn(obj, "face_normals dropped (the file's vertex normals are used)")
+                elif np.linalg.det(m[:3, :3]) < 0.0:
+                    # Mitsuba's flat normals follow the world-space winding, which a mirror turns: its outside is the
+                    # file's inside, where clfarm keeps the front where to_world sends it (round 8 of scene_fuzz)
+                    mirrored_flat = True
             elif not _has_normals(self.source.read(uri, obj.label()), t):  # Mitsuba smooths it: a copy with its normals
-                out["file"] = self.derive_file(uri, obj.label(), "smoothed.ply", lambda data, fmt=t: rewritten(data, fmt))
+                # smoothed in world space, as Mitsuba does, where to_world changes them (a mirror turns them inward:
+                # bench/scene_fuzz.py round 8, 8014 at 1.08 of Mitsuba's mean): one copy per such transform
+                smooth_under = m if smoothing_depends_on(m) else None
+                suffix = "smoothed.ply" if smooth_under is None else f"smoothed-{_digest(m)}.ply"
+                out["file"] = self.derive_file(uri, obj.label(), suffix, lambda data, fmt=t: rewritten(data, fmt, to_world=smooth_under))
             else:
                 against, _ = wound_against_normals(self.source.read(uri, obj.label()), t)
                 if against:  # Mitsuba's outside follows the normals, clfarm's the winding: a copy wound by the normals
@@ -193,6 +206,10 @@ class _MitsubaImport:
             if s.max() - s.min() > 1e-6 * s.max():
                 raise ImportRefused(f"{obj.label()}: to_world scales unevenly; clfarm's sphere takes only a uniform scale")
             out = {"type": "sphere", "center": list(centre), "radius": radius, "transform": [{"matrix": _rows(m)}]}
+            # Mitsuba's sphere under a mirroring to_world (a negative uniform scale) faces inward: its normals turn with
+            # the mirror (probed: si.n points into the sphere; a one-sided diffuse one is black from outside), where
+            # clfarm's front stays where to_world sends it, outside (bench/scene_fuzz.py round 8: 1.10 of Mitsuba's mean)
+            mirrored_flat = bool(np.linalg.det(m[:3, :3]) < 0.0)
             c = _apply(m, [centre])[0]
             r = radius * s.max()
             self.bounds.add([c - r, c + r])
@@ -202,7 +219,7 @@ class _MitsubaImport:
             self.bounds.add(_apply(m, np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], 1) / math.cos(math.pi / 16)))
         else:
             raise ImportRefused(f"{obj.label()}: the shape plugin '{t}' is not supported (obj, ply, rectangle, cube, sphere, disk)")
-        if obj.get("flip_normals", False, ("boolean",)):
+        if obj.get("flip_normals", False, ("boolean",)) != mirrored_flat:
             out["flip_normals"] = True
         if obj.id is not None:
             out["name"] = obj.id[:200]
@@ -297,9 +314,13 @@ class _MitsubaImport:
                 # Mitsuba reads a PLY's (u, v) as clfarm does; the bitmap's rows are placed for a turned v: the
                 # same mesh with v turned (written beside the scene) carries it
                 uri = obj.get("filename", None, ("string",))
-                if out["file"].endswith(("-rewound.ply", "-smoothed.ply")):  # both: as Mitsuba reads it and v turned
+                # both: as Mitsuba reads it and v turned
+                if out["file"].endswith(("-rewound.ply", "-smoothed.ply")) or smooth_under is not None:
                     out["file"] = self.derive_file(
-                        uri, obj.label(), "rewritten-v-turned.ply", lambda data: rewritten(data, "ply", turn_v=True)
+                        uri,
+                        obj.label(),
+                        "rewritten-v-turned.ply" if smooth_under is None else f"rewritten-{_digest(smooth_under)}-v-turned.ply",
+                        lambda data: rewritten(data, "ply", turn_v=True, to_world=smooth_under),
                     )
                 else:
                     out["file"] = self.derive_file(uri, obj.label(), "v-turned.ply", mitsuba_uv.turned_ply)
@@ -322,9 +343,17 @@ class _MitsubaImport:
     def _vertex_colors(self, obj: Obj, out: dict, materials: dict) -> None:
         """A diffuse reflectance of the mesh_attribute vertex_color (VERTEX_COLOR): the PLY's vertex colours
         (service/scene/plycolors.py: floats linear, as Mitsuba takes them; integers as sRGB bytes, where Mitsuba
-        takes them raw: a warning) times a white reflectance, inlined for this shape."""
+        takes them raw: a warning) times a white reflectance, inlined for this shape. Inside Mitsuba's twosided with two
+        BSDFs (clfarm's ``two_sided`` with ``back``) on either face: clfarm's vertex colours multiply every diffuse face
+        of the shape, so a plain diffuse (blinn_phong, gltf_pbr) on the other face warns (Mitsuba colours only the face
+        whose reflectance is the mesh_attribute); round 8 of bench/scene_fuzz.py (8035, 8075) met it as a SceneError
+        naming the converted scene's `material.bsdf.reflectance`, not the XML."""
         m = materials.get(out["material"]) if isinstance(out["material"], str) else out["material"]
-        if not (isinstance(m, dict) and m.get("type") == "diffuse" and m.get("reflectance") == VERTEX_COLOR):
+        if not isinstance(m, dict):
+            return
+        faces = [k for k in ("bsdf", "back") if isinstance(m.get(k), dict)] if m.get("type") == "two_sided" else []
+        coloured = [k for k in faces if m[k].get("type") == "diffuse" and m[k].get("reflectance") == VERTEX_COLOR]
+        if not (m.get("type") == "diffuse" and m.get("reflectance") == VERTEX_COLOR) and not coloured:
             return
         if obj.type != "ply":
             raise ImportRefused(f"{obj.label()}: a mesh_attribute vertex_color reflectance needs a ply shape with vertex colours")
@@ -341,7 +370,17 @@ class _MitsubaImport:
                 f"'{uri}' has integer vertex colours: clfarm decodes them as sRGB bytes (0-255 to [0, 1]); Mitsuba 3 takes "
                 "them raw (255: a reflectance of 255)",
             )
-        out["material"] = {**m, "reflectance": [1.0, 1.0, 1.0]}
+        if coloured:
+            out["material"] = {**m, **{k: {**m[k], "reflectance": [1.0, 1.0, 1.0]} for k in coloured}}
+            other = [k for k in faces if k not in coloured and m[k].get("type") in ("diffuse", "blinn_phong", "gltf_pbr")]
+            if other:
+                self.ctx.warn(
+                    obj,
+                    "a twosided whose one face's reflectance is the mesh_attribute vertex_color and whose other face is a "
+                    f"{m[other[0]]['type']}: clfarm's vertex colours multiply both faces' colour, Mitsuba's only the first's",
+                )
+        else:
+            out["material"] = {**m, "reflectance": [1.0, 1.0, 1.0]}
         out["vertex_colors"] = True
 
     def _reaches_past(self, eye: np.ndarray, distance: float) -> bool:
@@ -592,6 +631,11 @@ class _MitsubaImport:
         return film
 
 
+def _digest(to_world: np.ndarray) -> str:
+    """A short name for a to_world (the copies of a mesh smoothed under it: `mitsuba_normals.smoothing_depends_on`)."""
+    return hashlib.sha256(np.ascontiguousarray(to_world, np.float64).tobytes()).hexdigest()[:12]
+
+
 def principal_point_shift(sensor: Obj) -> list[float]:
     """clfarm's ``camera.shift`` of Mitsuba's ``principal_point_offset_x`` / ``_y``: Mitsuba's (ox, oy) moves the
     view right and down by those fractions of the whole film's width and height (x right, y down), so a point's pixel
@@ -645,8 +689,12 @@ IMAGE_FIELDS = ("reflectance", "kd", "diffuse_reflectance", "normal_map", "opaci
 
 
 def _anisotropic(material, materials: dict) -> bool:
-    """Whether the material's roughness is anisotropic (its tangent follows the surface's (u, v))."""
-    return "alpha_u" in _surface_of(material, materials)
+    """Whether the material's roughness is anisotropic (its tangent follows the surface's (u, v)), on either face of a
+    two_sided with a back (bench/scene_fuzz.py round 8, 8181: a flipped cube's anisotropic back face, seen from
+    outside, rendered on clfarm's box: blocks 14.8× the noise)."""
+    m = materials.get(material, {}) if isinstance(material, str) else material
+    back = m.get("back") if m.get("type") == "two_sided" else None
+    return "alpha_u" in _surface_of(material, materials) or (isinstance(back, dict) and "alpha_u" in back)
 
 
 # Mitsuba 3.9.1's `cube` mesh (mi.traverse of the plugin): per face (its outward normal) its four corners, whose
