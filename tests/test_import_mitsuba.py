@@ -674,3 +674,54 @@ def test_a_bitmapped_or_anisotropic_cube_is_mitsubas_cube_mesh(tmp_path):
     np.testing.assert_array_equal(uv, np.array(p["vertex_texcoords"]).reshape(-1, 2)[np.array(p["faces"]).reshape(-1, 3)])
     n = np.asarray(shapes[1]["normals"], float)[np.asarray(shapes[1]["indices"])]
     np.testing.assert_array_equal(n, np.array(p["vertex_normals"]).reshape(-1, 3)[np.array(p["faces"]).reshape(-1, 3)])
+
+
+def test_an_anisotropic_sphere_warns_unless_mitsubas_pole_is_clfarms_y(tmp_path):
+    # bench/scene_fuzz.py round 8, 8045 (1.7 % of the image's red; a gold sphere of alphas 0.15 and 0.54 alone 1.5 %,
+    # 55x the noise): Mitsuba's alpha_u runs along its sphere's dp/du, around to_world's z; clfarm's around world y
+    # (tests/test_surface_maps.py `test_an_analytic_spheres_anisotropy_runs_along_its_u_around_world_y`)
+    aniso = '<bsdf type="roughconductor"><float name="alpha_u" value="0.15"/><float name="alpha_v" value="0.5"/></bsdf>'
+    iso = '<bsdf type="roughconductor"><float name="alpha" value="0.3"/></bsdf>'
+    back = f'<bsdf type="twosided"><bsdf type="diffuse"/>{aniso}</bsdf>'
+    turned = {
+        "z": '<point name="center" x="1" y="2" z="3"/><float name="radius" value="0.5"/>',
+        "+y": '<transform name="to_world"><scale value="0.5"/><rotate x="1" angle="-90"/><translate x="1" y="2" z="3"/></transform>',
+        "-y": '<transform name="to_world"><rotate x="1" angle="90"/><rotate y="1" angle="30"/></transform>',
+        "x": '<transform name="to_world"><rotate y="1" angle="90"/></transform>',
+    }
+
+    def warned(place: str, bsdf: str) -> list[str]:
+        return [w for w in _xml(f'<shape type="sphere">{turned[place]}{bsdf}</shape>', tmp_path).warnings if "on a sphere" in w]
+
+    assert len(warned("z", aniso)) == 1 and "(0, 0, 1)" in warned("z", aniso)[0] and "around world y" in warned("z", aniso)[0]
+    assert "(1, 0, 0)" in warned("x", aniso)[0] and "s.xml line 2" in warned("x", aniso)[0]
+    assert len(warned("z", back)) == 1  # the anisotropic face of a two-BSDF twosided
+    assert warned("+y", aniso) == warned("-y", aniso) == warned("z", iso) == []
+    mi = pytest.importorskip("mitsuba")
+    mi.set_variant("scalar_rgb")
+    # Mitsuba's own shading tangent at points of the sphere: along pole × n, the pole its to_world's z
+    for pole, place in (((0, 0, 1), "z"), ((0, 1, 0), "+y"), ((0, -1, 0), "-y"), ((1, 0, 0), "x")):
+        xml = f'<scene version="3.0.0"><shape type="sphere">{turned[place]}{aniso}</shape></scene>'
+        sc = mi.load_string(xml)
+        c = np.array(sc.bbox().center())
+        for d in np.array([[0.3, -0.5, 0.8], [-0.7, 0.2, 0.4], [0.1, 0.9, -0.3]]):
+            d = d / np.linalg.norm(d)
+            si = sc.ray_intersect(mi.Ray3f(mi.Point3f(*(c + 5 * d)), mi.Vector3f(*(-d))))
+            n, s = np.array(si.sh_frame.n), np.array(si.sh_frame.s)
+            want = np.cross(pole, n)
+            np.testing.assert_allclose(abs(s @ want) / np.linalg.norm(want), 1.0, atol=1e-5)
+
+
+def test_a_checkerboard_on_a_sphere_warns_as_a_bitmap_does(tmp_path):
+    # bench/scene_fuzz.py round 8, 8045: a checkered sphere (front, of a two-BSDF twosided) lay on clfarm's sphere
+    # (u, v), not Mitsuba's, without a word (0.981 of Mitsuba's green at 160 σ under a point light; uniform, 0.9996)
+    checks = '<texture type="checkerboard" name="reflectance"><rgb name="color0" value="0.8, 0.3, 0.6"/></texture>'
+    plastic = '<bsdf type="plastic"/>'
+
+    def warned(shape: str, bsdf: str) -> list[str]:
+        return [w for w in _xml(f'<shape type="{shape}">{bsdf}</shape>', tmp_path).warnings if "parameterises (u, v)" in w]
+
+    assert len(warned("sphere", f'<bsdf type="diffuse">{checks}</bsdf>')) == 1
+    assert "checkerboard" in warned("sphere", f'<bsdf type="twosided"><bsdf type="diffuse">{checks}</bsdf>{plastic}</bsdf>')[0]
+    assert len(warned("sphere", f'<bsdf type="twosided">{plastic}<bsdf type="diffuse">{checks}</bsdf></bsdf>')) == 1  # the back
+    assert warned("rectangle", f'<bsdf type="diffuse">{checks}</bsdf>') == warned("sphere", '<bsdf type="diffuse"/>') == []

@@ -401,3 +401,49 @@ def test_the_committed_example_maps_are_what_their_script_writes_and_the_example
     cs = compile_scene(sc, AssetSource(base_dir=examples))
     assert len(cs.material_maps) == 3  # the striped roughness, the normal map, the brushed aluminium's uv frame
     assert {"striped-silver", "bumpy-plastic"} <= set(d["materials"])
+
+
+def _sphere_highlight_f64(x, y, wi, ax, ay, pole) -> np.ndarray:
+    """E f cos θi of a unit sphere at the origin (F = 1, GGX, Smith's separable G) seen along -z at (x, y), lit from
+    wi, its alpha_u along pole × n (the tangent of the sphere's u around that pole), in float64."""
+    from tests.test_microfacet import ggx_D_f64, ggx_lambda_f64
+
+    n = np.stack([x, y, np.sqrt(np.clip(1 - x**2 - y**2, 0, None))], -1)
+    t = np.cross(np.asarray(pole, float), n)
+    t /= np.linalg.norm(t, axis=-1, keepdims=True)
+    b = np.cross(n, t)
+    local = lambda w: np.stack([(w * t).sum(-1), (w * b).sum(-1), (w * n).sum(-1)], -1)  # noqa: E731
+    wo_l, wi_l = local(np.broadcast_to([0.0, 0.0, 1.0], n.shape)), local(np.broadcast_to(wi, n.shape))
+    h = wo_l + wi_l
+    h /= np.linalg.norm(h, axis=-1, keepdims=True)
+    g = 1 / (1 + ggx_lambda_f64(wo_l, ax, ay)) / (1 + ggx_lambda_f64(wi_l, ax, ay))
+    return E * ggx_D_f64(h, ax, ay) * g / (4 * wo_l[..., 2])
+
+
+def test_an_analytic_spheres_anisotropy_runs_along_its_u_around_world_y():
+    """The analytic sphere's uv frame (kernels/scene/surface_maps.cl surface_uv_tangent): alpha_u along y × n, the
+    tangent of sphere_uv's u, as the closed form says pixel by pixel (each pixel's 8 × 8 points averaged); Mitsuba's
+    sphere runs it around its own z axis (dp/du), which differs here by more than 2× in some pixels: the importer warns unless
+    the Mitsuba sphere's to_world sends z to ±y (bench/scene_fuzz.py round 8, 8045; tests/test_import_mitsuba.py)."""
+    ax, ay, width, film = 0.12, 0.45, 24, 2.4
+    wi = np.array([0.35, 0.25, 1.0]) / np.linalg.norm([0.35, 0.25, 1.0])
+    metal = {"type": "rough_conductor", "base_color": [1, 1, 1], "alpha_u": ax, "alpha_v": ay}
+    ball = {"type": "sphere", "center": [0, 0, 0], "radius": 1.0, "material": metal}
+    cam = {"type": "orthographic", "eye": [0, 0, 5], "target": [0, 0, 0], "up": [0, 1, 0], "film_width": film}
+    light = {"type": "directional", "direction": (-wi).tolist(), "irradiance": E}
+    img = render(scene([ball], lights=[light], cam=cam, width=width, height=width, spp=64, max_depth=2))[..., 0]
+    k = 8  # points per pixel side: pixel (row i, column j) covers x in film (j / width - 1/2), y in film (1/2 - i / width)
+    s = (np.arange(width * k) + 0.5) / (width * k) * film - film / 2
+    X, Y = np.meshgrid(s, -s)
+    inside = X**2 + Y**2 < 0.9**2
+    lit = np.where(inside, X * wi[0] + Y * wi[1] + np.sqrt(np.clip(1 - X**2 - Y**2, 0, None)) * wi[2], 0.0) > 0.1
+    whole = (inside & lit).reshape(width, k, width, k).all(axis=(1, 3))  # pixels wholly on the lit sphere
+    xs, ys = np.where(inside, X, 0.5), np.where(inside, Y, 0.5)  # off the sphere: any point on it (dropped below)
+    want, mitsubas = (
+        np.where(inside, _sphere_highlight_f64(xs, ys, wi, ax, ay, pole), 0).reshape(width, k, width, k).mean(axis=(1, 3))
+        for pole in ((0, 1, 0), (0, 0, 1))
+    )
+    assert whole.sum() > 200
+    np.testing.assert_allclose(img[whole], want[whole], rtol=0.01, atol=0.002 * want.max())
+    np.testing.assert_allclose(img[whole].mean(), want[whole].mean(), rtol=2e-3)
+    assert np.abs(mitsubas[whole] / want[whole] - 1).max() > 0.3  # the pole matters: this sphere tells the two apart

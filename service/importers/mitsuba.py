@@ -158,6 +158,25 @@ class _MitsubaImport:
             "are placed right), clfarm where the ray meets it: such pixels differ (docs/fuzz-references.md, scene 7002)",
         )
 
+    def _warn_anisotropic_sphere(self, obj: Obj, to_world: np.ndarray) -> None:
+        """An anisotropic material on a sphere: Mitsuba 3.9.1's alpha_u runs along its sphere's dp/du, around the
+        sphere's to_world z axis (its (u, v) pole), clfarm's along its own u, around world y (kernels/scene/surface_maps.cl
+        `surface_uv_tangent`). Equal, up to the tangent's sign (which the roughness does not see), only where to_world
+        sends z to ±y; elsewhere the highlight's stretch turns (bench/scene_fuzz.py round 8, 8045: a gold sphere of
+        alphas 0.15 and 0.54 by center and radius, the pole on z, 1.5 % of the image's red, 55× the noise; with
+        the pole on y 1.0001, 1.2×). Not emulated: clfarm's sphere keeps no rotation to carry a pole in."""
+        pole = to_world[:3, :3] @ np.array([0.0, 0.0, 1.0])
+        pole = pole / np.linalg.norm(pole)
+        if abs(pole[1]) > 1.0 - 1e-6:
+            return
+        axis = ", ".join(f"{c:.3g}" for c in np.round(pole, 3) + 0.0)  # + 0.0: no "-0"
+        self.ctx.warn(
+            obj,
+            f"anisotropic on a sphere: Mitsuba's alpha_u runs along its dp/du, around the sphere's to_world z axis (here "
+            f"({axis})), clfarm's around world y: the highlight's stretch turns (exact only where to_world sends z to ±y, "
+            'e.g. <rotate x="1" angle="-90"/>)',
+        )
+
     # -- shapes ----------------------------------------------------------------------------
     def _shape(self, obj: Obj, materials: dict) -> dict:
         m = obj.get("to_world", np.eye(4), ("transform",))
@@ -293,6 +312,12 @@ class _MitsubaImport:
             # clfarm's box parameterises its faces otherwise: as Mitsuba's own cube mesh, its (u, v) (v turned for a
             # bitmap's rows, as a rectangle's) carry the picture and the anisotropy's tangent where Mitsuba puts them
             out.update(type="mesh", **mitsuba_cube_mesh(turn_v=bitmap))
+        if t == "sphere" and _anisotropic(out["material"], materials):
+            self._warn_anisotropic_sphere(obj, m)
+        if t == "sphere" and not bitmap and _bitmap_textured(out["material"], materials, ("checkerboard",)):
+            # a checkerboard lies on clfarm's sphere (u, v) too, which is not Mitsuba's (bench/scene_fuzz.py round 8,
+            # 8045: a checkered two-sided sphere under a point light, 0.981 of Mitsuba's green at 160 σ; uniform, 0.9996)
+            self.ctx.warn(obj, "a checkerboard: clfarm's sphere parameterises (u, v) differently from Mitsuba's; the checks lie otherwise")
         if bitmap:
             if t == "rectangle":
                 # Mitsuba's rectangle has v = (y + 1)/2 with image row 0 at v = 0; clfarm's row 0 is at v = 1.
@@ -677,12 +702,13 @@ def vertical_fov(fov: float, axis: str, width: int, height: int, sensor: Obj) ->
     raise ImportRefused(f"{sensor.label()}: fov_axis '{axis}' is not x, y, diagonal, smaller or larger")
 
 
-def _bitmap_textured(material, materials: dict) -> bool:
-    """Whether the material has an image texture (a checkerboard reads Mitsuba's (u, v) as clfarm does)."""
+def _bitmap_textured(material, materials: dict, kinds: tuple[str, ...] = ("image",)) -> bool:
+    """Whether the material has a texture of one of these kinds, on either face (by default an image: a checkerboard
+    reads Mitsuba's (u, v) as clfarm does on every shape but the sphere)."""
     m = _surface_of(material, materials)
     whole = materials.get(material, {}) if isinstance(material, str) else material
     faces = [m, whole["back"]] if whole.get("type") == "two_sided" and "back" in whole else [m]  # a back face's too
-    return any(isinstance(f.get(k), dict) and f[k].get("type") == "image" for f in faces for k in IMAGE_FIELDS)
+    return any(isinstance(f.get(k), dict) and f[k].get("type") in kinds for f in faces for k in IMAGE_FIELDS)
 
 
 IMAGE_FIELDS = ("reflectance", "kd", "diffuse_reflectance", "normal_map", "opacity", "roughness_texture")
