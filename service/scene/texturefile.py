@@ -28,12 +28,27 @@ class TextureFileError(ValueError):
     pass
 
 
-def _open(path: str):
+_READERS = {"png": "png", "jpg": "jpeg", "jpeg": "jpeg", "tif": "tiff", "tiff": "tiff", "exr": "openexr", "hdr": "hdr"}
+"""OpenImageIO's reader for each format a scene may name. OpenImageIO opens a file with whichever of its
+~25 readers accepts it (a stored asset has no suffix; a wrong suffix falls through to the others), so
+without this check a file declared ``png`` reached the PSD, IFF, DDS, RLA, FITS... parsers in the API."""
+
+
+def _open(path: str, format: str):
+    """The image opened by the reader of its declared format only: a file that reader does not
+    recognise (its magic number) is refused before any reader parses its header."""
     import OpenImageIO as oiio
 
+    name = _READERS.get(format.lower())
+    reader = oiio.ImageInput.create(name) if name else None
+    if reader is None or not reader.valid_file(path):
+        raise TextureFileError(f"the file is not {format.upper()}: its content is not what the format says")
     inp = oiio.ImageInput.open(path)
     if inp is None:
         raise TextureFileError(f"not a readable image: {oiio.geterror().strip() or 'unknown format'}")
+    if inp.format_name() != name:  # another reader took a file the declared one rejected on open
+        inp.close()
+        raise TextureFileError(f"the file is not {format.upper()}: OpenImageIO reads it as {inp.format_name()}")
     return inp
 
 
@@ -43,7 +58,7 @@ def texture_size(source: bytes | Path, format: str) -> tuple[int, int]:
     format by content when the name has no suffix)."""
 
     def read(path: str) -> tuple[int, int]:
-        inp = _open(path)
+        inp = _open(path, format)
         try:
             spec = inp.spec()
             return int(spec.width), int(spec.height)
@@ -70,9 +85,9 @@ def texture_problem(source: bytes | Path, format: str, max_texels: int) -> tuple
         if w * h > max_texels:
             return w * h, None
         if isinstance(source, Path):
-            _decode_in_bands(str(source))
+            _decode_in_bands(str(source), format)
         else:
-            bytes_to_file(source, _decode_in_bands, "." + format)
+            bytes_to_file(source, lambda path: _decode_in_bands(path, format), "." + format)
     except TextureFileError as e:
         return 0, str(e)
     return w * h, None
@@ -84,10 +99,10 @@ memory, so a small PNG of max_texture_texels zeros (186 KB for 8000×8000) costs
 check, not the 1.5 GiB its full float decode took, once per submission and per concurrent request."""
 
 
-def _decode_in_bands(path: str) -> None:
+def _decode_in_bands(path: str, format: str) -> None:
     """Decode the whole image as `load_texture` does (every pixel, the decoder's errors, finite
     values), a band of rows (or of tile rows) at a time; `TextureFileError` with the reason."""
-    inp = _open(path)
+    inp = _open(path, format)
     try:
         spec = inp.spec()
         if spec.width < 1 or spec.height < 1:
@@ -114,7 +129,7 @@ def load_opacity(data: bytes | Path, format: str) -> np.ndarray:
     import OpenImageIO as oiio
 
     def read(path: str) -> np.ndarray:
-        inp = _open(path)
+        inp = _open(path, format)
         try:
             spec = inp.spec()
             if spec.width < 1 or spec.height < 1:
@@ -153,7 +168,7 @@ def load_texture(
     import OpenImageIO as oiio
 
     def read(path: str) -> np.ndarray:
-        inp = _open(path)
+        inp = _open(path, format)
         try:
             spec = inp.spec()
             if spec.width < 1 or spec.height < 1:

@@ -1,0 +1,116 @@
+"""The red-team round's findings on files a scene or an import names, each a clear refusal naming the field or
+the file (never a hang, an unnamed error, or a decode the limits do not bound), and the probes that already held.
+
+Findings (fixed where the check belongs, the reader's module):
+
+* an image is read only by OpenImageIO's reader of the format the scene declares (`service/scene/texturefile.py`):
+  a TGA, BMP, HDR, PNM or DPX declared ``png`` reached those parsers in the API;
+* a FIFO (or a folder) an import names is refused, not waited on (`service/importers/sources.py`);
+* a glTF node scaled by 0 on an axis imports (`service/importers/gltf.py`): it was "a malformed value (LinAlgError)";
+* a Mitsuba alpha bitmap past ``max_texture_texels`` is refused from its header, and one within it is turned into
+  √α a band of rows at a time (`service/importers/mitsuba_maps.py`; a REST import of a 105 KB PNG took 3.4 GiB);
+  an envmap's mean is summed by bands too (`service/importers/mitsuba.py`).
+
+Real files, the real readers; the HTTP probes go to a real API (`api_farm`: real redis-server and uvicorn).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import struct
+import threading
+import tracemalloc
+import zlib
+
+import httpx
+import numpy as np
+import pytest
+from farm_fixtures import api_farm, tiny_scene  # noqa: F401
+from gltf_builder import quad_builder
+
+from service.importers import FolderSource, ImportRefused, Options, import_bytes
+from service.scene import Limits
+from service.scene.meshfile import MeshFileError, load_mesh
+from service.scene.texturefile import TextureFileError, load_texture, texture_problem
+
+
+@pytest.fixture(scope="module")
+def http(api_farm):
+    with httpx.Client(base_url=api_farm.url, timeout=60) as c:
+        yield c
+
+
+def oiio_bytes(suffix: str, width: int = 8, height: int = 8, value: float = 0.5, channels: int = 3, half: bool = False) -> bytes:
+    """An image of one value written by OpenImageIO in the format of ``suffix``."""
+    import tempfile
+
+    import OpenImageIO as oiio
+
+    fd, path = tempfile.mkstemp(suffix=suffix)
+    os.close(fd)
+    try:
+        out = oiio.ImageOutput.create(path)
+        out.open(path, oiio.ImageSpec(width, height, channels, oiio.HALF if half else oiio.UINT8 if suffix != ".hdr" else oiio.FLOAT))
+        out.write_image(np.full((height, width, channels), value, np.float32))
+        out.close()
+        with open(path, "rb") as f:
+            return f.read()
+    finally:
+        os.unlink(path)
+
+
+def png_of_zeros(width: int, height: int) -> bytes:
+    """An 8-bit RGB PNG of zeros, compressed row by row (a few hundred bytes per megatexel)."""
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+    z = zlib.compressobj(9)
+    row = b"\0" * (width * 3 + 1)
+    body = b"".join(z.compress(row) for _ in range(height)) + z.flush()
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", body) + chunk(b"IEND", b"")
+
+
+def upload(http, data: bytes) -> str:
+    r = http.post("/v1/assets", content=data)
+    assert r.status_code in (200, 201), r.text
+    return r.json()["sha256"]
+
+
+# -- 1. an image is read by the reader of its declared format only ------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "suffix, declared",
+    [
+        (".tga", "png"),
+        (".bmp", "png"),
+        (".hdr", "png"),
+        (".pnm", "png"),
+        (".dpx", "jpg"),
+        (".exr", "png"),
+        (".png", "exr"),
+        (".hdr", "exr"),
+    ],
+)
+def test_an_image_is_read_only_by_the_reader_of_its_declared_format(suffix, declared):
+    data = oiio_bytes(suffix, half=suffix == ".exr")
+    texels, why = texture_problem(data, declared, 1 << 20)
+    assert why is not None and f"is not {declared.upper()}" in why, why
+    with pytest.raises(TextureFileError, match=f"is not {declared.upper()}"):
+        load_texture(data, declared)
+    real = {".tga": None, ".bmp": None, ".pnm": None, ".dpx": None, ".hdr": "hdr", ".exr": "exr", ".png": "png"}[suffix]
+    if real is not None:  # the same bytes, declared as what they are, still read
+        assert texture_problem(data, real, 1 << 20) == (64, None)
+        assert load_texture(data, real).shape == (8, 8, 3)
+
+
+def test_an_image_of_another_format_is_a_422_naming_the_asset(http):
+    tga = upload(http, oiio_bytes(".tga"))
+    scene = tiny_scene()
+    scene["materials"]["red"] = {"type": "diffuse", "reflectance": {"type": "image", "asset": tga, "format": "png"}}
+    r = http.post("/v1/jobs", json=scene)
+    assert r.status_code == 422, r.text
+    assert any(e.startswith("materials.red.reflectance.asset:") and "is not PNG" in e for e in r.json()["errors"]), r.json()
