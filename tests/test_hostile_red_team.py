@@ -114,3 +114,30 @@ def test_an_image_of_another_format_is_a_422_naming_the_asset(http):
     r = http.post("/v1/jobs", json=scene)
     assert r.status_code == 422, r.text
     assert any(e.startswith("materials.red.reflectance.asset:") and "is not PNG" in e for e in r.json()["errors"]), r.json()
+
+
+# -- 2. a FIFO or a folder an import names is refused, not waited on ------------------------------------------
+
+
+def _gltf_beside(folder) -> dict:
+    d = quad_builder().doc([0], inline=False)
+    d["nodes"] = [{"mesh": 0}]
+    return d
+
+
+@pytest.mark.parametrize("kind", ["fifo", "folder"])
+def test_a_fifo_or_a_folder_an_import_names_is_refused_not_waited_on(tmp_path, kind):
+    os.mkfifo(tmp_path / "scene.bin") if kind == "fifo" else (tmp_path / "scene.bin").mkdir()
+    outcome: list[BaseException] = []
+
+    def run():
+        try:
+            import_bytes("gltf", json.dumps(_gltf_beside(tmp_path)).encode(), "t.gltf", FolderSource(tmp_path), Limits(), Options())
+        except BaseException as e:
+            outcome.append(e)
+
+    t = threading.Thread(target=run, daemon=True)  # a FIFO with no writer blocked open() for ever: never joined then
+    t.start()
+    t.join(60)
+    assert not t.is_alive(), "the import waited on the FIFO"
+    assert isinstance(outcome[0], ImportRefused) and "buffers[0].uri: 'scene.bin' is not a regular file" in outcome[0].messages[0]

@@ -15,7 +15,9 @@ Reads are bounded (``max_bytes``), so a reference to a huge file costs nothing.
 
 from __future__ import annotations
 
+import os
 import posixpath
+import stat
 from collections.abc import Callable
 from pathlib import Path
 from urllib.parse import unquote
@@ -58,14 +60,25 @@ class FolderSource:
         return path
 
     def read(self, uri: str, where: str) -> bytes:
+        """The file's bytes. Only a regular file is read: a FIFO (opened without blocking, then
+        refused) would have hung the import, a device such as a link to ``/dev/zero`` never ends."""
         path = self.path(uri, where)
         try:
-            size = path.stat().st_size
-            if size > self.max_bytes:
-                raise ImportRefused(f"{where}: '{uri}' is {size} bytes, more than the {self.max_bytes} a referenced file may have")
-            return path.read_bytes()
+            fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
         except OSError as e:
             raise ImportRefused(f"{where}: cannot read '{uri}': {e.strerror}") from None
+        try:
+            st = os.fstat(fd)
+            if not stat.S_ISREG(st.st_mode):
+                raise ImportRefused(f"{where}: '{uri}' is not a regular file")
+            if st.st_size > self.max_bytes:
+                raise ImportRefused(f"{where}: '{uri}' is {st.st_size} bytes, more than the {self.max_bytes} a referenced file may have")
+            with os.fdopen(fd, "rb", closefd=False) as f:
+                return f.read()  # (read(max_bytes + 1) would allocate its 1 GiB first)
+        except OSError as e:
+            raise ImportRefused(f"{where}: cannot read '{uri}': {e.strerror}") from None
+        finally:
+            os.close(fd)
 
     def exists(self, uri: str, where: str) -> bool:
         return self.path(uri, where).is_file()
