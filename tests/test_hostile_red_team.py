@@ -141,3 +141,26 @@ def test_a_fifo_or_a_folder_an_import_names_is_refused_not_waited_on(tmp_path, k
     t.join(60)
     assert not t.is_alive(), "the import waited on the FIFO"
     assert isinstance(outcome[0], ImportRefused) and "buffers[0].uri: 'scene.bin' is not a regular file" in outcome[0].messages[0]
+
+
+# -- 3. a glTF node scaled by zero --------------------------------------------------------------------------
+
+
+def _scaled_quad(scale) -> dict:
+    d = quad_builder().doc([0])
+    d["nodes"] = [{"mesh": 0, "scale": scale}]
+    return d
+
+
+def test_a_gltf_node_scaled_to_zero_imports_as_the_limit_of_small_scales(tmp_path):
+    """A scale of 0 on an axis (valid glTF) flattens the mesh; its normals are those of ever smaller scales."""
+
+    def mesh(scale):
+        r = import_bytes("gltf", json.dumps(_scaled_quad(scale)).encode(), "t.gltf", FolderSource(tmp_path), Limits(), Options())
+        return next(s for s in r.scene["shapes"] if s["type"] == "mesh")
+
+    for flat, small in (([2, 3, 0], [2, 3, 1e-9]), ([0, 1, 1], [1e-9, 1, 1])):
+        a, b = mesh(flat), mesh(small)
+        np.testing.assert_allclose(a["vertices"], b["vertices"], atol=1e-8)
+        np.testing.assert_allclose(a["normals"], b["normals"], atol=1e-6)
+    assert np.allclose(mesh([2, 3, 0])["normals"], [0, 0, 1])  # the quad lies in z = 0: flattening z keeps its normal

@@ -448,7 +448,7 @@ class _GltfImport:
         if "NORMAL" in layouts:
             n = decode_accessor(layouts["NORMAL"], self.buffers)
             if not moving:
-                n = n @ np.linalg.inv(world[:3, :3])
+                n = n @ _normal_matrix(world[:3, :3])
             length = np.linalg.norm(n, axis=1, keepdims=True)
             shape["normals"] = np.where(length > 1e-20, n / np.maximum(length, 1e-30), [0.0, 0.0, 1.0]).tolist()
         mat_index = prim.get("material")
@@ -715,6 +715,18 @@ def parent_map(doc: dict, nodes: list[tuple[int, np.ndarray]]) -> dict[int, int 
             if child in drawn:
                 parents[child] = index
     return parents
+
+
+def _normal_matrix(m: np.ndarray) -> np.ndarray:
+    """What a row of normals is multiplied by under the linear part ``m`` (the inverse, transposed
+    for row vectors). A singular ``m`` (a node scaled by 0 on an axis: valid glTF, it flattens the
+    mesh) has no inverse: its cofactor matrix still gives the flattened surface's normal (one of a
+    mesh flattened to nothing is zero: the caller's fallback), where the inverse raised LinAlgError."""
+    det = np.linalg.det(m)
+    if det != 0.0 and np.isfinite(det):
+        return np.linalg.inv(m)
+    cofactor = np.array([np.cross(m[1], m[2]), np.cross(m[2], m[0]), np.cross(m[0], m[1])])
+    return cofactor.T
 
 
 def triangulate(idx: np.ndarray, mode: int) -> np.ndarray:
