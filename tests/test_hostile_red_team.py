@@ -164,3 +164,62 @@ def test_a_gltf_node_scaled_to_zero_imports_as_the_limit_of_small_scales(tmp_pat
         np.testing.assert_allclose(a["vertices"], b["vertices"], atol=1e-8)
         np.testing.assert_allclose(a["normals"], b["normals"], atol=1e-6)
     assert np.allclose(mesh([2, 3, 0])["normals"], [0, 0, 1])  # the quad lies in z = 0: flattening z keeps its normal
+
+
+# -- 4. a Mitsuba alpha bitmap and an envmap: bounded decodes -------------------------------------------------
+
+ROUGH = """<scene version="3.0.0">
+<shape type="sphere"><bsdf type="roughconductor">
+<texture type="bitmap" name="alpha"><string name="filename" value="r.png"/></texture>
+</bsdf></shape></scene>"""
+
+
+def _mitsuba(folder, text: str, limits: Limits):
+    (folder / "s.xml").write_text(text)
+    return import_bytes("mitsuba", text.encode(), "s.xml", FolderSource(folder), limits, Options(), key=str(folder / "s.xml"))
+
+
+def test_a_mitsuba_alpha_bitmap_past_max_texture_texels_is_refused_from_its_header(tmp_path):
+    (tmp_path / "r.png").write_bytes(png_of_zeros(2000, 1000))
+    with pytest.raises(ImportRefused) as e:
+        _mitsuba(tmp_path, ROUGH, Limits(max_texture_texels=1_999_999))
+    text = e.value.messages[0]
+    assert "(s.xml line 3)" in text and "'r.png'" in text and "2000x1000 = 2000000 texels" in text and "max_texture_texels=1999999" in text
+
+
+def test_a_mitsuba_alpha_bitmap_within_the_limit_is_converted_in_bands(tmp_path):
+    """A 4000×2000 PNG of zeros (a few KB): √α = √1e-4 = 0.01 at every texel (α clamped to 1e-4), with the
+    import's peak allocation the float64 result twice over plus the bands' constant (~100 MiB): the whole-image
+    float64 RGB copy and the sRGB curve's temporaries were over 1 GiB for it."""
+    (tmp_path / "r.png").write_bytes(png_of_zeros(4000, 2000))
+    tracemalloc.start()
+    try:
+        result = _mitsuba(tmp_path, ROUGH, Limits())
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    result_bytes = 4000 * 2000 * 8
+    assert peak < 2 * result_bytes + (128 << 20), f"peak {peak / 2**20:.0f} MiB for a {result_bytes / 2**20:.0f} MiB result"
+    (name,) = [n for n in result.files if n.endswith("sqrt-alpha.exr")]
+    derived = result.files[name].data
+    assert derived is not None
+    r = load_texture(derived, "exr", "linear", clamp=False)
+    assert r.shape == (2000, 4000, 3) and np.allclose(r, 0.01)
+
+
+def test_an_envmaps_mean_is_summed_in_bands(tmp_path):
+    """A constant PNG envmap (not EXR or HDR: imported as its solid-angle mean) gives the constant, 64/255 (closed
+    form), with the peak allocation the decoded float32 image plus the bands' constant (~50 MiB; a float64 copy and its
+    weighted product were 4× the image)."""
+    (tmp_path / "e.png").write_bytes(oiio_bytes(".png", 4000, 2000, value=64 / 255))
+    text = '<scene version="3.0.0">\n<emitter type="envmap"><string name="filename" value="e.png"/></emitter></scene>'
+    tracemalloc.start()
+    try:
+        result = _mitsuba(tmp_path, text, Limits())
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    decoded = 4000 * 2000 * 3 * 4
+    assert peak < decoded + (64 << 20), f"peak {peak / 2**20:.0f} MiB for a {decoded / 2**20:.0f} MiB image"
+    (env,) = [light for light in result.scene["lights"] if light["type"] == "environment"]
+    np.testing.assert_allclose(env["radiance"], [64 / 255] * 3, rtol=1e-6)

@@ -70,7 +70,7 @@ class _MitsubaImport:
         self.bounds = Bounds()
         self.pending_meshes: list[tuple[str, str, np.ndarray, str]] = []  # (filename, obj/ply, to_world, the shape's label)
         self.turned_materials: dict[str, str] = {}  # a named material -> its copy for turned-v shapes (mitsuba_uv)
-        self.ctx = Context(self.warnings, self.add_file, self.derive_file)
+        self.ctx = Context(self.warnings, self.add_file, self.derive_file, self.limits.max_texture_texels)
 
     def add_file(self, uri: str, where: str) -> str:
         name = confine(uri, where)
@@ -505,11 +505,16 @@ class _MitsubaImport:
                 inp.close()
         if pixels is None:
             raise ImportRefused(f"{where}: '{uri}' could not be decoded")
-        img = np.asarray(pixels, dtype=np.float64).reshape(spec.height, spec.width, -1)
-        if img.shape[2] == 1:
-            img = np.repeat(img, 3, axis=2)
-        weight = np.sin((np.arange(spec.height) + 0.5) / spec.height * math.pi)[:, None, None]
-        mean = (img[..., :3] * weight).sum(axis=(0, 1)) / (weight.sum() * spec.width)
+        img = np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, -1)
+        weight = np.sin((np.arange(spec.height) + 0.5) / spec.height * math.pi)
+        # summed a band of rows at a time: a whole-image float64 copy (and its product with the weights) was
+        # 4× the decoded image, 2.3 GiB more for a max_texture_texels EXR of zeros that a REST import uploads small
+        total = np.zeros(3 if img.shape[2] == 1 else min(img.shape[2], 3))
+        step = max(1, (1 << 20) // spec.width)
+        for y in range(0, spec.height, step):
+            band = img[y : y + step, :, :3].astype(np.float64)
+            total += (band * weight[y : y + step, None, None]).sum(axis=(0, 1))
+        mean = total / (weight.sum() * spec.width)
         if not np.all(np.isfinite(mean)):
             raise ImportRefused(f"{where}: '{uri}' has non-finite texels")
         return [max(float(c), 0.0) for c in mean]

@@ -37,8 +37,16 @@ def srgb_to_linear(c: np.ndarray) -> np.ndarray:
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
 
-def mitsuba_scalar_texels(data: bytes, ext: str, raw: bool) -> np.ndarray:
-    """(height, width) float64: what Mitsuba's bitmap ``eval_1`` returns at each texel of an image file's bytes."""
+BAND_TEXELS = 1 << 20
+"""Texels `mitsuba_scalar_texels` turns into float64 at once: a whole-image float64 RGB copy (and the
+sRGB curve's temporaries) took a REST import to 3.4 GiB for a 105 KB PNG of 6000×6000 zeros."""
+
+
+def mitsuba_scalar_texels(data: bytes, ext: str, raw: bool, max_texels: int | None = None) -> np.ndarray:
+    """(height, width) float64: what Mitsuba's bitmap ``eval_1`` returns at each texel of an image file's bytes.
+
+    An image past ``max_texels`` (the header's width × height) is a ValueError before a texel is decoded;
+    the others are read in their stored type (the channels used only) and converted a band of rows at a time."""
     import OpenImageIO as oiio
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -50,26 +58,38 @@ def mitsuba_scalar_texels(data: bytes, ext: str, raw: bool) -> np.ndarray:
             raise ValueError(oiio.geterror())
         try:
             spec = inp.spec()
+            if max_texels is not None and spec.width * spec.height > max_texels:
+                raise ValueError(
+                    f"the image is {spec.width}x{spec.height} = {spec.width * spec.height} texels, "
+                    f"more than the limit max_texture_texels={max_texels}"
+                )
+            channels = 3 if spec.nchannels >= 3 else 1  # Mitsuba drops alpha (RGBA → RGB, YA → Y)
             top = {oiio.UINT8: 255.0, oiio.UINT16: 65535.0}.get(spec.format.basetype)
-            if top is not None:  # integer texels k/top, exactly (a float32 read would round them first)
-                px = np.asarray(inp.read_image(0, 0, 0, spec.nchannels, spec.format.basetype), dtype=np.float64) / top
-            else:
-                px = np.asarray(inp.read_image(0, 0, 0, spec.nchannels, oiio.FLOAT), dtype=np.float64)
-            integer = top is not None
+            # integer texels k/top, exactly (a float32 read would round them first)
+            px = inp.read_image(0, 0, 0, channels, spec.format.basetype if top is not None else oiio.FLOAT)
+            if px is None or inp.has_error:
+                raise ValueError(f"cannot decode the image: {inp.geterror() or 'unknown error'}")
         finally:
             inp.close()
-    px = px.reshape(spec.height, spec.width, spec.nchannels)
-    colour = px[..., :3] if spec.nchannels >= 3 else px[..., :1]  # Mitsuba drops alpha (RGBA → RGB, YA → Y)
-    if integer and not raw:
-        colour = srgb_to_linear(colour)
-    return colour @ LUMINANCE if colour.shape[2] == 3 else colour[..., 0]
+    px = np.asarray(px).reshape(spec.height, spec.width, channels)
+    out = np.empty((spec.height, spec.width), np.float64)
+    step = max(1, BAND_TEXELS // spec.width)
+    for y in range(0, spec.height, step):
+        colour = px[y : y + step].astype(np.float64)
+        if top is not None:
+            colour /= top
+            if not raw:
+                colour = srgb_to_linear(colour)
+        out[y : y + step] = colour @ LUMINANCE if channels == 3 else colour[..., 0]
+    return out
 
 
-def sqrt_alpha_exr(data: bytes, ext: str, raw: bool) -> bytes:
+def sqrt_alpha_exr(data: bytes, ext: str, raw: bool, max_texels: int | None = None) -> bytes:
     """A one-channel float EXR of √α, α the Mitsuba alpha texture's value per texel (clamped to [1e-4, 1])."""
     import OpenImageIO as oiio
 
-    r = np.sqrt(np.clip(mitsuba_scalar_texels(data, ext, raw), *ALPHA_RANGE)).astype(np.float32)
+    alpha = mitsuba_scalar_texels(data, ext, raw, max_texels)
+    r = np.sqrt(np.clip(alpha, *ALPHA_RANGE, out=alpha), out=alpha).astype(np.float32)
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "roughness.exr")
         out = oiio.ImageOutput.create(path)
@@ -92,7 +112,7 @@ def roughness_texture(tex: Obj, ctx, texture) -> dict:
     uri = tex.get("filename", None, ("string",))
     ext = os.path.splitext(str(uri))[1].lower()
     raw = bool(tex.get("raw", False, ("boolean",)))
-    name = ctx.derive_file(uri, tex.label(), "sqrt-alpha.exr", lambda data: sqrt_alpha_exr(data, ext, raw))
+    name = ctx.derive_file(uri, tex.label(), "sqrt-alpha.exr", lambda data: sqrt_alpha_exr(data, ext, raw, ctx.max_texels))
     if plain["filter"] != "nearest":
         ctx.warn(tex, "a bilinear alpha texture: clfarm interpolates √α between texels where Mitsuba interpolates α (equal at texels)")
     return dict(plain, file=name, colorspace="linear")

@@ -73,10 +73,11 @@ IOR = {
 class Context:
     """What a mapping needs from the importer: warnings, and turning a texture file into a scene file."""
 
-    def __init__(self, warnings: list[str], add_file, derive_file=None):
+    def __init__(self, warnings: list[str], add_file, derive_file=None, max_texels: int | None = None):
         self.warnings = warnings
         self.add_file = add_file  # (uri, where) -> the scene's file name
         self.derive_file = derive_file  # (uri, where, suffix, make(bytes) -> bytes) -> the name of a file made from it
+        self.max_texels = max_texels  # Limits.max_texture_texels: an image a mapping decodes is refused past it, undecoded
 
     def warn(self, obj: Obj, text: str) -> None:
         self.warnings.append(f"{obj.type} {obj.label()}: {text}")
