@@ -9,13 +9,16 @@ Findings (fixed where the check belongs, the reader's module):
 * a glTF node scaled by 0 on an axis imports (`service/importers/gltf.py`): it was "a malformed value (LinAlgError)";
 * a Mitsuba alpha bitmap past ``max_texture_texels`` is refused from its header, and one within it is turned into
   √α a band of rows at a time (`service/importers/mitsuba_maps.py`; a REST import of a 105 KB PNG took 3.4 GiB);
-  an envmap's mean is summed by bands too (`service/importers/mitsuba.py`).
+  an envmap's mean is summed by bands too (`service/importers/mitsuba.py`);
+* an NRRD line or byte skip past the file's end, a header past 64 KiB, or sizes that are not plain integers are
+  refused before pynrrd reads them (`service/scene/volumefile.py`; ``line skip: 999999999999`` spun a thread for ever).
 
 Real files, the real readers; the HTTP probes go to a real API (`api_farm`: real redis-server and uvicorn).
 """
 
 from __future__ import annotations
 
+import gzip
 import json
 import os
 import struct
@@ -33,6 +36,8 @@ from service.importers import FolderSource, ImportRefused, Options, import_bytes
 from service.scene import Limits
 from service.scene.meshfile import MeshFileError, load_mesh
 from service.scene.texturefile import TextureFileError, load_texture, texture_problem
+from service.scene.volume import Volume
+from service.scene.volumefile import VolumeFileError, grid_problem, load_grid
 
 
 @pytest.fixture(scope="module")
@@ -223,3 +228,63 @@ def test_an_envmaps_mean_is_summed_in_bands(tmp_path):
     assert peak < decoded + (64 << 20), f"peak {peak / 2**20:.0f} MiB for a {decoded / 2**20:.0f} MiB image"
     (env,) = [light for light in result.scene["lights"] if light["type"] == "environment"]
     np.testing.assert_allclose(env["radiance"], [64 / 255] * 3, rtol=1e-6)
+
+
+# -- 4b. NRRD headers: skips past the end, a long header, sizes that are not integers ------------------------
+
+TRANSFER = {"points": [[0, 1, 1, 1, 0], [1, 1, 1, 1, 0.5]]}
+NRRD_VOLUME = Volume.model_validate({"asset": "0" * 64, "format": "nrrd", "transfer": TRANSFER, "step": 0.1})
+
+
+def _nrrd(fields: str = "", sizes: str = "2 2 2", data: bytes = bytes(8), encoding: str = "raw") -> bytes:
+    head = f"NRRD0004\ntype: uint8\ndimension: 3\nsizes: {sizes}\nendian: little\nencoding: {encoding}\n{fields}\n"
+    return head.encode() + data
+
+
+def _grid_problem_within(data: bytes, seconds: float = 60.0) -> str | None:
+    """`grid_problem` of ``data`` run in a thread: a regression that spins for ever fails the test, not the run."""
+    answer: list = []
+    t = threading.Thread(target=lambda: answer.append(grid_problem(data, NRRD_VOLUME, 512**3)), daemon=True)
+    t.start()
+    t.join(seconds)
+    assert not t.is_alive(), "grid_problem did not return"
+    return answer[0]
+
+
+@pytest.mark.parametrize("encoding", ["raw", "gzip"])
+def test_an_nrrd_skip_past_the_end_of_the_file_is_refused_at_once(encoding):
+    """pynrrd reads one line per line skipped, past the end too: a 100-byte file's ``line skip: 999999999999``
+    spun the API's thread for hours."""
+    body = gzip.compress(bytes(8)) if encoding == "gzip" else bytes(8)
+    for field, needle in (
+        ("line skip: 999999999999", "line skip 999999999999 passes"),
+        ("byte skip: 9999999999", "byte skip 9999999999 passes"),
+    ):
+        data = _nrrd(field + "\n", data=body, encoding=encoding)
+        assert needle in (_grid_problem_within(data) or ""), field
+        with pytest.raises(VolumeFileError, match=needle):
+            load_grid(data, NRRD_VOLUME)
+    assert _grid_problem_within(_nrrd("line skip: 1\n", data=b"a line to skip\n" + body, encoding=encoding)) is None  # an honest skip reads
+
+
+def test_an_nrrd_header_past_64_kib_is_refused_before_pynrrd_parses_it():
+    """400 000 key/value lines took pynrrd 8 s (some 50 000 lines a second), and an upload may be 512 MB."""
+    data = _nrrd("".join(f"k{i}:=v\n" for i in range(20_000)))
+    assert "the NRRD header is longer than 65536 bytes" in (_grid_problem_within(data) or "")
+
+
+@pytest.mark.parametrize("sizes", ["2.5 2 2", "9223372036854775807 2 2", "-2 2 2", "2 2 0x2"])
+def test_nrrd_sizes_that_are_not_plain_integers_are_named(sizes):
+    """pynrrd casts each size to int64: 2.5 was read as 2, 2^63 - 1 and longer wrapped to -2^63 (whose message named
+    a size the file does not hold)."""
+    assert f"the NRRD sizes {sizes!r} are not all integers" in (_grid_problem_within(_nrrd(sizes=sizes)) or "")
+
+
+def test_nrrd_skips_and_sizes_are_a_422_at_submit(http):
+    sha = upload(http, _nrrd("line skip: 999999999999\n"))
+    scene = tiny_scene()
+    scene["integrator"] = {"type": "volume", "spp": 1}
+    scene["volume"] = {"asset": sha, "format": "nrrd", "step": 0.05, "transfer": TRANSFER}
+    r = http.post("/v1/jobs", json=scene)
+    assert r.status_code == 422, r.text
+    assert any(e.startswith("volume.asset:") and "line skip 999999999999 passes" in e for e in r.json()["errors"]), r.json()

@@ -77,15 +77,30 @@ _NRRD_ENCODINGS = {
 }
 
 
+_NRRD_MAX_HEADER = 64 * 1024
+"""Bytes an NRRD header may take (a real one takes a few hundred): pynrrd parses some 50 000 lines a
+second, so a header of 400 000 key/value lines held the API for 8 s, and an upload may be 512 MB."""
+
+
 def _refuse_detached_data(data: bytes) -> None:
-    """Refuse an NRRD header that points at another file for its data (before pynrrd sees it)."""
+    """Refuse an NRRD header that points at another file for its data, one past `_NRRD_MAX_HEADER`, or
+    sizes that are not plain integers (before pynrrd sees it)."""
+    read = 0
     for line in io.BytesIO(data):
+        read += len(line)
+        if read > _NRRD_MAX_HEADER:
+            raise VolumeFileError(f"the NRRD header is longer than {_NRRD_MAX_HEADER} bytes (no blank line ends it before)")
         line = line.rstrip(b"\r\n")
         if not line.strip():
             break  # the blank line that ends the header
         m = _NRRD_FIELD.match(line)
-        if m and re.sub(rb"\s+", b"", m.group(1)).lower() == b"datafile":
+        field = re.sub(rb"\s+", b"", m.group(1)).lower() if m else b""
+        if field == b"datafile":
             raise VolumeFileError("the NRRD header names a detached data file ('data file'); upload an NRRD file with its data attached")
+        if field == b"sizes" and not all(re.fullmatch(rb"[0-9]{1,18}", w) for w in line[m.end() :].split()):
+            # pynrrd casts each to int64: 2.5 was read as 2, 9223372036854775807 and longer wrapped to -2^63
+            sizes = line[m.end() :].decode("ascii", "replace").strip()
+            raise VolumeFileError(f"the NRRD sizes {sizes[:80]!r} are not all integers of at most 18 digits")
 
 
 def _nrrd_header(data: bytes) -> dict:
@@ -120,12 +135,9 @@ def _read_nrrd(data: bytes, dims: tuple[int, int, int]) -> np.ndarray | Iterator
     encoding = _NRRD_ENCODINGS.get(given.lower())
     if encoding is None:
         raise VolumeFileError(f"the NRRD encoding {given!r} is not supported (raw, ascii, gzip or bzip2)")
+    byte_skip, line_skip = _skips(header, data, stream.tell())
     if encoding in ("gzip", "bzip2"):
         expected = math.prod(dims) * dtype.itemsize
-        byte_skip = int(header.get("byteskip", header.get("byte skip", 0)))
-        line_skip = int(header.get("lineskip", header.get("line skip", 0)))
-        if byte_skip < -1 or line_skip < 0:
-            raise VolumeFileError("the NRRD byte skip or line skip is negative")
         for _ in range(line_skip):
             stream.readline()
         compressed = memoryview(data)[stream.tell() :]  # (a view: the compressed bytes are not copied)
@@ -144,6 +156,24 @@ def _read_nrrd(data: bytes, dims: tuple[int, int, int]) -> np.ndarray | Iterator
         return nrrd.read_data(header, stream, index_order="C")
     except Exception as e:
         raise VolumeFileError(f"cannot read the NRRD data: {e}") from None
+
+
+def _skips(header: dict, data: bytes, at: int) -> tuple[int, int]:
+    """The header's (byte skip, line skip), checked against the data after the header (at ``at``): pynrrd
+    reads a line per line skipped, also past the end, so a 100-byte file's ``line skip: 999999999999`` kept
+    the API's thread reading empty lines for hours."""
+    try:
+        byte_skip = int(header.get("byteskip", header.get("byte skip", 0)))
+        line_skip = int(header.get("lineskip", header.get("line skip", 0)))
+    except (TypeError, ValueError):
+        raise VolumeFileError("the NRRD byte skip or line skip is not an integer") from None
+    if byte_skip < -1 or line_skip < 0:
+        raise VolumeFileError("the NRRD byte skip or line skip is negative")
+    if line_skip > data.count(b"\n", at):
+        raise VolumeFileError(f"the NRRD line skip {line_skip} passes the end of the file")
+    if byte_skip > len(data) - at:
+        raise VolumeFileError(f"the NRRD byte skip {byte_skip} passes the end of the file")
+    return byte_skip, line_skip
 
 
 def _inflated_slabs(reader: Inflater, skip: int, dims: tuple[int, int, int], dtype: np.dtype) -> Iterator[np.ndarray]:
