@@ -93,7 +93,10 @@ def check_named_files(scene, base_dir: Path, allow_outside: bool = False) -> Non
         except SceneError as e:
             bad += e.messages
             continue
-        if not path.is_file() or not os.access(path, os.R_OK):
-            bad.append(f"{where}: cannot read {name}: {'not a readable file' if path.exists() else 'no such file'}")
+        try:
+            if not path.is_file() or not os.access(path, os.R_OK):
+                bad.append(f"{where}: cannot read {name}: {'not a readable file' if path.exists() else 'no such file'}")
+        except OSError as e:  # a name the file system refuses (a component past 255 bytes: ENAMETOOLONG)
+            bad.append(f"{where}: cannot read {name}: {e.strerror}")
     if bad:
         raise SceneError(bad)

@@ -11,7 +11,9 @@ Findings (fixed where the check belongs, the reader's module):
   √α a band of rows at a time (`service/importers/mitsuba_maps.py`; a REST import of a 105 KB PNG took 3.4 GiB);
   an envmap's mean is summed by bands too (`service/importers/mitsuba.py`);
 * an NRRD line or byte skip past the file's end, a header past 64 KiB, or sizes that are not plain integers are
-  refused before pynrrd reads them (`service/scene/volumefile.py`; ``line skip: 999999999999`` spun a thread for ever).
+  refused before pynrrd reads them (`service/scene/volumefile.py`; ``line skip: 999999999999`` spun a thread for ever);
+* a ``file`` that is empty or holds a NUL is refused by the contract (`service/scene/types.py`), one the file system
+  refuses (a component past 255 bytes) is exit 2 naming the field (`service/scene_files.py`): they were tracebacks.
 
 Real files, the real readers; the HTTP probes go to a real API (`api_farm`: real redis-server and uvicorn).
 """
@@ -288,3 +290,28 @@ def test_nrrd_skips_and_sizes_are_a_422_at_submit(http):
     r = http.post("/v1/jobs", json=scene)
     assert r.status_code == 422, r.text
     assert any(e.startswith("volume.asset:") and "line skip 999999999999 passes" in e for e in r.json()["errors"]), r.json()
+
+
+# -- 4c. file names a scene gives the CLI: NUL, empty, a component past 255 bytes ---------------------------
+
+
+@pytest.mark.parametrize(
+    "name, needle",
+    [
+        ("ok\x00.obj", "shapes[3].file: must be a non-empty path without NUL characters"),
+        ("", "shapes[3].file: must be a non-empty path without NUL characters"),
+        ("a" * 300 + ".obj", "shapes[3].file: cannot read " + "a" * 40),
+    ],
+    ids=["nul", "empty", "name-too-long"],
+)
+@pytest.mark.parametrize("command", ["render", "submit"])
+def test_a_file_name_no_path_can_hold_is_exit_2_naming_the_field(tmp_path, name, needle, command):
+    """A NUL was a ValueError traceback, an empty name an AssetError mid-render, a 300-byte name an OSError."""
+    from inprocess_cli import clfarm_in_process
+
+    scene = tiny_scene(width=8, height=8, tile=8, spp=1)
+    scene["shapes"].append({"type": "mesh", "file": name, "format": "obj"})
+    (tmp_path / "s.json").write_text(json.dumps(scene))
+    args = ["-o", tmp_path / "o.exr", "--in-process"] if command == "render" else []
+    r = clfarm_in_process(command, tmp_path / "s.json", *args, env={"CLFARM_URL": "http://127.0.0.1:9"})
+    assert r.exit_code == 2 and "".join(needle.split()) in "".join(r.output.split()), r.output  # (rich wraps the long name)

@@ -202,8 +202,11 @@ def external_format(file: str | None, asset: str | None, format: str | None, all
     """The format of a file or asset a scene names: as given, or from the file's suffix.
 
     Raises with the sub-field named: an asset needs ``format``; a file whose
-    suffix is not one of ``allowed`` needs it too.
+    suffix is not one of ``allowed`` needs it too; an empty file name or one with a NUL
+    (no path can hold one: the CLI's reader raised ValueError, a traceback) is refused.
     """
+    if file is not None and (not file or "\x00" in file):
+        raise ValueError("file: must be a non-empty path without NUL characters")
     if format is not None:
         return format
 
