@@ -13,7 +13,9 @@ Findings (fixed where the check belongs, the reader's module):
 * an NRRD line or byte skip past the file's end, a header past 64 KiB, or sizes that are not plain integers are
   refused before pynrrd reads them (`service/scene/volumefile.py`; ``line skip: 999999999999`` spun a thread for ever);
 * a ``file`` that is empty or holds a NUL is refused by the contract (`service/scene/types.py`), one the file system
-  refuses (a component past 255 bytes) is exit 2 naming the field (`service/scene_files.py`): they were tracebacks.
+  refuses (a component past 255 bytes) is exit 2 naming the field (`service/scene_files.py`): they were tracebacks;
+* a tile upload whose EXR's data window is not the tile's splat region is refused from the header, before
+  OpenImageIO decodes it (`service/protocol/tile_result.py`; only the claimant, with its fence, gets that far).
 
 Real files, the real readers; the HTTP probes go to a real API (`api_farm`: real redis-server and uvicorn).
 """
@@ -315,3 +317,68 @@ def test_a_file_name_no_path_can_hold_is_exit_2_naming_the_field(tmp_path, name,
     args = ["-o", tmp_path / "o.exr", "--in-process"] if command == "render" else []
     r = clfarm_in_process(command, tmp_path / "s.json", *args, env={"CLFARM_URL": "http://127.0.0.1:9"})
     assert r.exit_code == 2 and "".join(needle.split()) in "".join(r.output.split()), r.output  # (rich wraps the long name)
+
+
+# -- 4d. a tile upload whose EXR lies about its window ----------------------------------------------------
+
+
+def _lying_tile_exr(path, width: int, height: int) -> None:
+    """A zip-compressed tile EXR of zeros with every channel and the attributes of tile 0, whose data window is
+    ``width`` x ``height`` (tile 0's splat region is 16 x 16): small on disk, large decoded."""
+    import OpenImageIO as oiio
+
+    from service.protocol.tile_result import CHANNELS
+
+    spec = oiio.ImageSpec(width, height, len(CHANNELS), oiio.FLOAT)
+    spec.channelnames = CHANNELS
+    spec.attribute("compression", "zip")
+    spec.attribute("clfarm:tile", 0)
+    spec.attribute("clfarm:tile_window", "0 0 16 16")
+    spec.attribute("clfarm:samples", 256)
+    spec.attribute("clfarm:seconds", 0.25)
+    out = oiio.ImageOutput.create(str(path))
+    assert out.open(str(path), spec), out.geterror()
+    row = np.zeros((16, width, len(CHANNELS)), np.float32)
+    for y in range(0, height, 16):
+        out.write_scanlines(y, min(y + 16, height), 0, row[: min(16, height - y)])
+    out.close()
+
+
+def test_a_tile_exr_whose_data_window_is_not_the_tiles_is_refused_from_its_header(tmp_path):
+    """4096 x 4096 x 13 float channels of zeros: 800 MB decoded (what OpenImageIO's read_image allocated before the
+    window was compared), a few hundred KB on disk; with the expected region it is refused from the header."""
+    from service.protocol.tile_result import TileResult
+    from service.scene.tiles import Tile
+
+    path = tmp_path / "liar.exr"
+    _lying_tile_exr(path, 4096, 4096)
+    tracemalloc.start()
+    try:
+        with pytest.raises(ValueError, match=r"data window \[0, 4096\) x \[0, 4096\) is not the tile's splat region \[0, 16\)"):
+            TileResult.read_exr(path, region=Tile(0, 0, 0, 16, 16))
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 16 << 20, peak
+
+
+def test_a_tile_upload_whose_exr_lies_about_its_window_is_a_422_naming_it(api_farm, tmp_path):
+    from service.protocol.queue import Queue, connect
+
+    queue = Queue(connect(api_farm.redis_url), lease_seconds=api_farm.settings.lease_seconds)
+    try:
+        jid = api_farm.client.submit(tiny_scene(width=16, height=16, tile=16, name="liar"))["id"]
+        task, _ = queue.claim("w-liar")
+        assert task.job == jid
+        _lying_tile_exr(tmp_path / "liar.exr", 512, 512)
+        body = (tmp_path / "liar.exr").read_bytes()
+        r = api_farm.client.http.put(
+            f"/v1/jobs/{jid}/tiles/0.exr",
+            params={"fence": task.fence, "worker": "w-liar"},
+            content=body,
+            headers={"content-type": "image/x-exr"},
+        )
+        assert r.status_code == 422, r.text
+        assert "body: not a tile result EXR: the EXR's data window [0, 512) x [0, 512) is not the tile's splat region" in r.json()["detail"]
+    finally:
+        queue.r.close()

@@ -114,12 +114,13 @@ class TileResult:
         return image_bytes(lambda path: self.write_exr(path, full_width, full_height), ".exr")
 
     @classmethod
-    def read_exr(cls, path: str | os.PathLike, data: bytes | None = None) -> TileResult:
+    def read_exr(cls, path: str | os.PathLike, data: bytes | None = None, region: Tile | None = None) -> TileResult:
         """The tile result in the EXR file at ``path`` (``data``: its bytes, when in memory already),
         checked (ValueError naming the channel or attribute). A file in the layout `to_exr_bytes`
-        writes is read by `tile_exr.read_exr_bytes`, any other by OpenImageIO."""
+        writes is read by `tile_exr.read_exr_bytes`, any other by OpenImageIO. With ``region`` (an
+        upload's expected splat region), an EXR whose data window is another is refused from its header."""
         fast = read_exr_bytes(Path(path).read_bytes() if data is None else data)
-        return cls._from_exr_tile(fast) if fast is not None else cls._read_exr_oiio(path)
+        return cls._from_exr_tile(fast) if fast is not None else cls._read_exr_oiio(path, region)
 
     @classmethod
     def from_exr_bytes(cls, data: bytes) -> TileResult:
@@ -140,7 +141,7 @@ class TileResult:
         return cls._from_pixels(list(exr.channels), exr.pixels, exr.x, exr.y, w, h, exr.attributes.get, None)
 
     @classmethod
-    def _read_exr_oiio(cls, path: str | os.PathLike) -> TileResult:
+    def _read_exr_oiio(cls, path: str | os.PathLike, region: Tile | None = None) -> TileResult:
         import OpenImageIO as oiio
 
         inp = oiio.ImageInput.open(str(path))
@@ -152,6 +153,13 @@ class TileResult:
             missing = [c for c in CHANNELS if c not in names]
             if missing:
                 raise ValueError(f"tile EXR lacks channels {missing}")
+            window = (spec.x, spec.y, spec.x + spec.width, spec.y + spec.height)
+            if region is not None and window != (region.x0, region.y0, region.x1, region.y1):
+                # before the decode: a compressed EXR of zeros claiming 16384x16384 was decoded whole (GiBs) first
+                raise ValueError(
+                    f"the EXR's data window [{window[0]}, {window[2]}) x [{window[1]}, {window[3]}) is not the tile's "
+                    f"splat region [{region.x0}, {region.x1}) x [{region.y0}, {region.y1})"
+                )
             px = inp.read_image(0, 0, 0, len(names), oiio.FLOAT)
             if px is None:
                 raise ValueError(f"cannot read tile EXR pixels: {inp.geterror()}")
