@@ -183,12 +183,14 @@ def _fail_on_errors(fn):
             console.print(str(e), style="red", markup=False, highlight=False)  # the user's text may hold [ ]
             raise typer.Exit(EXIT_BAD_INPUT) from None
         except ValueError as e:  # a file the scene names does not parse (mesh, terrain points, texture, volume grid)
+            from worker.texture_atlas import TextureLimitError  # an in-process render's count of the images' texels
+
             from .scene.meshfile import MeshFileError
             from .scene.terrainfile import TerrainFileError
             from .scene.texturefile import TextureFileError
             from .scene.volumefile import VolumeFileError
 
-            if not isinstance(e, (MeshFileError, TextureFileError, VolumeFileError, TerrainFileError)):
+            if not isinstance(e, (MeshFileError, TextureFileError, VolumeFileError, TerrainFileError, TextureLimitError)):
                 raise
             console.print(f"[red]a file the scene names cannot be used:[/] {e}", highlight=False)
             raise typer.Exit(EXIT_BAD_INPUT) from None

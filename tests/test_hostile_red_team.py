@@ -13,7 +13,8 @@ Findings (fixed where the check belongs, the reader's module):
 * an NRRD line or byte skip past the file's end, a header past 64 KiB, or sizes that are not plain integers are
   refused before pynrrd reads them (`service/scene/volumefile.py`; ``line skip: 999999999999`` spun a thread for ever);
 * a ``file`` that is empty or holds a NUL is refused by the contract (`service/scene/types.py`), one the file system
-  refuses (a component past 255 bytes) is exit 2 naming the field (`service/scene_files.py`): they were tracebacks;
+  refuses (a component past 255 bytes) is exit 2 naming the field (`service/scene_files.py`), and so are textures
+  past ``max_texture_texels`` in an in-process render (`service/cli.py`): they were tracebacks;
 * a tile upload whose EXR's data window is not the tile's splat region is refused from the header, before
   OpenImageIO decodes it (`service/protocol/tile_result.py`; only the claimant, with its fence, gets that far).
 
@@ -317,6 +318,23 @@ def test_a_file_name_no_path_can_hold_is_exit_2_naming_the_field(tmp_path, name,
     args = ["-o", tmp_path / "o.exr", "--in-process"] if command == "render" else []
     r = clfarm_in_process(command, tmp_path / "s.json", *args, env={"CLFARM_URL": "http://127.0.0.1:9"})
     assert r.exit_code == 2 and "".join(needle.split()) in "".join(r.output.split()), r.output  # (rich wraps the long name)
+
+
+def test_textures_past_max_texture_texels_are_exit_2_from_an_in_process_render(tmp_path):
+    """The in-process render counts the images' texels in its texture atlas (TextureLimitError): that was a traceback."""
+    from inprocess_cli import clfarm_in_process
+
+    (tmp_path / "t.png").write_bytes(png_of_zeros(64, 64))
+    scene = tiny_scene(width=8, height=8, tile=8, spp=1)
+    scene["materials"]["red"] = {"type": "diffuse", "reflectance": {"type": "image", "file": "t.png"}}
+    (tmp_path / "s.json").write_text(json.dumps(scene))
+    r = clfarm_in_process(
+        "render", tmp_path / "s.json", "-o", tmp_path / "o.exr", "--in-process", env={"CLFARM_LIMIT_MAX_TEXTURE_TEXELS": "4000"}
+    )
+    text = " ".join(r.output.split())
+    assert (
+        r.exit_code == 2 and "materials.red.reflectance: the textures' 4096 texels exceed the limit max_texture_texels=4000" in text
+    ), r.output
 
 
 # -- 4d. a tile upload whose EXR lies about its window ----------------------------------------------------
