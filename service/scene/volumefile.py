@@ -97,7 +97,7 @@ def _refuse_detached_data(data: bytes) -> None:
         field = re.sub(rb"\s+", b"", m.group(1)).lower() if m else b""
         if field == b"datafile":
             raise VolumeFileError("the NRRD header names a detached data file ('data file'); upload an NRRD file with its data attached")
-        if field == b"sizes" and not all(re.fullmatch(rb"[0-9]{1,18}", w) for w in line[m.end() :].split()):
+        if m and field == b"sizes" and not all(re.fullmatch(rb"[0-9]{1,18}", w) for w in line[m.end() :].split()):
             # pynrrd casts each to int64: 2.5 was read as 2, 9223372036854775807 and longer wrapped to -2^63
             sizes = line[m.end() :].decode("ascii", "replace").strip()
             raise VolumeFileError(f"the NRRD sizes {sizes[:80]!r} are not all integers of at most 18 digits")
