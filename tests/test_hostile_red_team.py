@@ -321,19 +321,18 @@ def test_a_file_name_no_path_can_hold_is_exit_2_naming_the_field(tmp_path, name,
 
 
 def test_textures_past_max_texture_texels_are_exit_2_from_an_in_process_render(tmp_path):
-    """The in-process render counts the images' texels in its texture atlas (TextureLimitError): that was a traceback."""
+    """The in-process render counts the images' texels in its texture atlas (TextureLimitError, from the headers):
+    that was a traceback. A 8193x8192 PNG of zeros (a few hundred KB) is one row past the default limit, 8192²."""
     from inprocess_cli import clfarm_in_process
 
-    (tmp_path / "t.png").write_bytes(png_of_zeros(64, 64))
+    (tmp_path / "t.png").write_bytes(png_of_zeros(8193, 8192))
     scene = tiny_scene(width=8, height=8, tile=8, spp=1)
     scene["materials"]["red"] = {"type": "diffuse", "reflectance": {"type": "image", "file": "t.png"}}
     (tmp_path / "s.json").write_text(json.dumps(scene))
-    r = clfarm_in_process(
-        "render", tmp_path / "s.json", "-o", tmp_path / "o.exr", "--in-process", env={"CLFARM_LIMIT_MAX_TEXTURE_TEXELS": "4000"}
-    )
+    r = clfarm_in_process("render", tmp_path / "s.json", "-o", tmp_path / "o.exr", "--in-process")
     text = " ".join(r.output.split())
     assert (
-        r.exit_code == 2 and "materials.red.reflectance: the textures' 4096 texels exceed the limit max_texture_texels=4000" in text
+        r.exit_code == 2 and "materials.red.reflectance: the textures' 67117056 texels exceed the limit max_texture_texels=67108864" in text
     ), r.output
 
 
