@@ -399,3 +399,148 @@ def test_a_tile_upload_whose_exr_lies_about_its_window_is_a_422_naming_it(api_fa
         assert "body: not a tile result EXR: the EXR's data window [0, 512) x [0, 512) is not the tile's splat region" in r.json()["detail"]
     finally:
         queue.r.close()
+
+
+# -- 5. probes that held (one line each in docs/security.md "Hostile input") -----------------------------------
+
+
+def _ply(fmt: str, elements: list[tuple[str, int, list[str]]]) -> bytes:
+    head = f"ply\nformat {fmt} 1.0\n"
+    for name, count, props in elements:
+        head += f"element {name} {count}\n" + "".join(f"property {p}\n" for p in props)
+    return (head + "end_header\n").encode()
+
+
+XYZ = ["float x", "float y", "float z"]
+FACE = ["list uchar int vertex_indices"]
+TRI = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], "<f4").tobytes()
+ONE_FACE = bytes([3]) + np.array([0, 1, 2], "<i4").tobytes()
+
+HELD_MESHES = [
+    ("ply", _ply("binary_little_endian", [("vertex", 2**31, XYZ), ("face", 1, FACE)]) + TRI, "declares 2147483648 vertex records"),
+    ("ply", _ply("binary_little_endian", [("vertex", 10**30, XYZ), ("face", 1, FACE)]) + TRI, "the file ends first"),
+    ("ply", _ply("binary_little_endian", [("vertex", -1, XYZ), ("face", 1, FACE)]) + TRI, "negative element count"),
+    (
+        "ply",
+        _ply("binary_little_endian", [("vertex", 3, XYZ), ("face", 2**62, FACE)]) + TRI + ONE_FACE,
+        "declares 4611686018427387904 faces",
+    ),
+    (
+        "ply",
+        _ply("binary_little_endian", [("vertex", 3, XYZ), ("face", 1, FACE)]) + TRI + bytes([255]) + ONE_FACE[1:],
+        "the file ends first",
+    ),
+    ("ply", _ply("binary_little_endian", [("vertex", 3, XYZ), ("face", 1, FACE)]) + TRI[:20], "declares 3 vertex records"),
+    (
+        "ply",
+        _ply("binary_little_endian", [("vertex", 3, XYZ), ("face", 1, ["list uint uint vertex_indices"])])
+        + TRI
+        + np.array([2**32 - 1, 0, 1, 2], "<u4").tobytes(),
+        "bad properties of element 'face'",
+    ),
+    (
+        "ply",
+        _ply("binary_little_endian", [("vertex", 3, XYZ), ("face", 1, ["list int int vertex_indices"])])
+        + TRI
+        + np.array([-5, 0, 1, 2], "<i4").tobytes(),
+        "fewer than 3 vertices",
+    ),
+    (
+        "ply",
+        _ply("binary_little_endian", [("vertex", 3, XYZ), ("face", 1, ["list uchar uint vertex_indices"])])
+        + TRI
+        + bytes([3])
+        + np.array([0, 1, 2**31], "<u4").tobytes(),
+        "face indices out of range",
+    ),
+    (
+        "ply",
+        _ply("binary_little_endian", [("vertex", 3, XYZ), ("face", 1, FACE), ("edge", 2**31, ["list uchar int x"])])
+        + TRI
+        + ONE_FACE
+        + bytes(10),
+        "declares 2147483648 edge records, the file ends at record 10",
+    ),
+    (
+        "ply",
+        _ply("ascii", [("vertex", 3, XYZ), ("face", 1, FACE)]) + b"0 0 0\n1 0 0\n0 1 0\n255 0 1\n",
+        "face 0 claims 255 corners but its line gives 2",
+    ),
+    (
+        "ply",
+        _ply("ascii", [("vertex", 3, XYZ), ("face", 1, FACE)]) + b"0 0 0\n1 0 0\n0 1 0\n3 0 1 -2147483649\n",
+        "face indices out of range",
+    ),
+    ("ply", _ply("ascii", [("vertex", 3, XYZ), ("face", 1, FACE)]) + b"0 0 " + b"9" * 10**6 + b"\n1 0 0\n0 1 0\n3 0 1 2\n", "non-finite"),
+    ("obj", b"v " + b"1" * 10**7 + b" 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "line 1 ("),
+    ("obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 -2147483649\n", "line 4 ('f 1 2 -2147483649'): a corner's vertex index is out of range"),
+    ("obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 18446744073709551617\n", "line 4"),
+    ("obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/-2147483649 2/1 3/1\n", "texture coordinate index is out of range"),
+    ("obj", b"v 1e39 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "max_coordinate=1000000"),
+]
+
+
+@pytest.mark.parametrize("fmt, data, needle", HELD_MESHES, ids=[f"{i}-{m[0]}" for i, m in enumerate(HELD_MESHES)])
+def test_hostile_meshes_that_held_are_refused_naming_what(fmt, data, needle):
+    with pytest.raises(MeshFileError) as e:
+        load_mesh(data, fmt, max_coordinate=1e6, max_triangles=10**6)
+    assert needle in str(e.value), str(e.value)
+
+
+def test_an_obj_face_of_a_hundred_thousand_corners_is_a_fan_within_max_triangles():
+    mesh = load_mesh(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf " + b"1 2 3 " * 33334 + b"\n", "obj", max_triangles=10**6)
+    assert len(mesh.faces) == 100_000 and mesh.faces.max() == 2
+    with pytest.raises(MeshFileError, match="max_triangles"):
+        load_mesh(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf " + b"1 2 3 " * 33334 + b"\n", "obj", max_triangles=99_999)
+
+
+def test_big_endian_and_uint_list_plys_read_as_the_little_endian_one():
+    little = load_mesh(_ply("binary_little_endian", [("vertex", 3, XYZ), ("face", 1, FACE)]) + TRI + ONE_FACE, "ply")
+    big = _ply("binary_big_endian", [("vertex", 3, XYZ), ("face", 1, FACE)])
+    big += np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], ">f4").tobytes() + bytes([3]) + np.array([0, 1, 2], ">i4").tobytes()
+    uint = _ply("binary_little_endian", [("vertex", 3, XYZ), ("face", 1, ["list uint uint vertex_indices"])]) + TRI
+    uint += np.array([3, 0, 1, 2], "<u4").tobytes()
+    for other in (load_mesh(big, "ply"), load_mesh(uint, "ply")):
+        np.testing.assert_array_equal(other.vertices, little.vertices)
+        np.testing.assert_array_equal(other.faces, little.faces)
+
+
+def _png_header_only(width: int, height: int, depth: int = 8, colour: int = 2, palette: bytes | None = None) -> bytes:
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+    out = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, depth, colour, 0, 0, 0))
+    if palette is not None:
+        out += chunk(b"PLTE", palette)
+    return out + chunk(b"IDAT", zlib.compress(b"\0" * 64)) + chunk(b"IEND", b"")
+
+
+def _exr_with_window(xmin: int, ymin: int, xmax: int, ymax: int) -> bytes:
+    data = bytearray(oiio_bytes(".exr", 4, 4, half=True))
+    at = data.find(b"dataWindow\0box2i\0") + len(b"dataWindow\0box2i\0") + 4
+    data[at : at + 16] = struct.pack("<iiii", xmin, ymin, xmax, ymax)
+    return bytes(data)
+
+
+HELD_IMAGES = [
+    ("png", _png_header_only(65535, 65535), "probably a corrupt or malicious header"),
+    ("png", _png_header_only(2**31 - 1, 1), "Invalid IHDR data"),
+    ("png", _png_header_only(4, 4, 16, 3, palette=b"\0" * 6), "Invalid IHDR data"),
+    ("png", _png_header_only(4, 4, 8, 3), "Missing PLTE"),
+    ("png", _png_header_only(64, 64), "truncated or corrupt"),
+    ("exr", _exr_with_window(0, 0, 2**30, 2**30), "Invalid data window"),
+    ("exr", _exr_with_window(-(2**31), -(2**31), 2**31 - 1, 2**31 - 1), "Invalid data window"),
+    ("exr", _exr_with_window(10, 10, 0, 0), "Invalid data window"),
+]
+
+
+@pytest.mark.parametrize("fmt, data, needle", HELD_IMAGES, ids=[f"{i}-{m[0]}" for i, m in enumerate(HELD_IMAGES)])
+def test_hostile_image_headers_that_held_are_refused_undecoded(fmt, data, needle):
+    tracemalloc.start()
+    try:
+        texels, why = texture_problem(data, fmt, 64 << 20)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert texels == 0 and why is not None and needle in why, why
+    assert peak < 16 << 20
