@@ -16,7 +16,8 @@ Findings (fixed where the check belongs, the reader's module):
   refuses (a component past 255 bytes) is exit 2 naming the field (`service/scene_files.py`), and so are textures
   past ``max_texture_texels`` in an in-process render (`service/cli.py`): they were tracebacks;
 * a tile upload whose EXR's data window is not the tile's splat region is refused from the header, before
-  OpenImageIO decodes it (`service/protocol/tile_result.py`; only the claimant, with its fence, gets that far).
+  OpenImageIO decodes it (`service/protocol/tile_result.py`; only the claimant, with its fence, gets that far);
+* PLY face indices of a float type are refused, not cast (2.5 was read as vertex 2: `service/scene/meshfile.py`).
 
 Real files, the real readers; the HTTP probes go to a real API (`api_farm`: real redis-server and uvicorn).
 """
@@ -544,3 +545,16 @@ def test_hostile_image_headers_that_held_are_refused_undecoded(fmt, data, needle
         tracemalloc.stop()
     assert texels == 0 and why is not None and needle in why, why
     assert peak < 16 << 20
+
+
+# -- 6. PLY face indices of a float type (found with part 5's helpers) ----------------------------------------
+
+
+def test_ply_face_indices_of_a_float_type_are_refused_not_cast():
+    """``property list uchar float vertex_indices`` with an index 2.5 was read as the face (0, 1, 2): cast, silently."""
+    head = _ply("binary_little_endian", [("vertex", 3, XYZ), ("face", 1, ["list uchar float vertex_indices"])])
+    binary = head + TRI + bytes([3]) + np.array([0, 1, 2.5], "<f4").tobytes()
+    ascii_ = _ply("ascii", [("vertex", 3, XYZ), ("face", 1, ["list uchar double vertex_indices"])]) + b"0 0 0\n1 0 0\n0 1 0\n3 0 1 2.5\n"
+    for data, kind in ((binary, "float"), (ascii_, "double")):
+        with pytest.raises(MeshFileError, match=f"vertex_indices are of type {kind}; indices must be integers"):
+            load_mesh(data, "ply")

@@ -808,6 +808,12 @@ def _ply_ascii_faces_check(data: bytes, elements: list, at: int) -> None:
 
 def _ply_fast(data: bytes) -> MeshData:
     fmt, elements, at = _ply_header(data)
+    for name, _, props in elements:
+        for p in props:
+            # a float index was cast: 2.5 read as vertex 2, a silent wrong face (the PLY spec allows the type)
+            if name == "face" and len(p) == 4 and p[0] == "list" and p[3] in ("vertex_indices", "vertex_index"):
+                if p[2] in _PLY_TYPES and _PLY_TYPES[p[2]][0] == "f":
+                    raise MeshFileError(f"cannot parse PLY mesh: the face element's {p[3]} are of type {p[2]}; indices must be integers")
     if fmt == "ascii":
         _ply_ascii_faces_check(data, elements, at)  # (line by line: names the face whose line is short)
         return _ply_ascii_walk(data, elements, at)
