@@ -42,13 +42,13 @@ def _open(path: str, format: str):
     name = _READERS.get(format.lower())
     reader = oiio.ImageInput.create(name) if name else None
     if reader is None or not reader.valid_file(path):
-        raise TextureFileError(f"the file is not {format.upper()}: its content is not what the format says")
+        raise TextureFileError(f"not a readable image: the file is not {format.upper()} (its content is not what the format says)")
     inp = oiio.ImageInput.open(path)
     if inp is None:
         raise TextureFileError(f"not a readable image: {oiio.geterror().strip() or 'unknown format'}")
     if inp.format_name() != name:  # another reader took a file the declared one rejected on open
         inp.close()
-        raise TextureFileError(f"the file is not {format.upper()}: OpenImageIO reads it as {inp.format_name()}")
+        raise TextureFileError(f"not a readable image: the file is not {format.upper()} (OpenImageIO reads it as {inp.format_name()})")
     return inp
 
 
