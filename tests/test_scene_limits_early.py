@@ -68,6 +68,8 @@ def test_too_many_spheres_are_refused_before_any_model_is_built(models_built, as
         (Limits(max_lights=0), "lights: 1 lights exceed the limit max_lights=0"),
         (Limits(max_inline_vertices=3), "shapes[4].vertices: 8 exceeds the limit max_inline_vertices=3"),
         (Limits(max_volume_voxels=100), "volume.dims: 8x8x8 = 512 voxels exceed the limit max_volume_voxels=100"),
+        # a million keys (25 MB of JSON) took 20 s and 1.5 GiB to build before the model's own count refused them
+        (Limits(max_animation_keys=1), "animation.tracks: 2 keys exceed the limit max_animation_keys=1"),
     ],
 )
 def test_every_count_is_taken_on_the_json(models_built, limits, needle):
@@ -77,6 +79,11 @@ def test_every_count_is_taken_on_the_json(models_built, limits, needle):
     d["integrator"] = {"type": "volume", "spp": 1}
     transfer = {"points": [[0, 0, 0, 0, 0], [1, 1, 1, 1, 1]]}
     d["volume"] = {"file": "g.raw", "dims": [8, 8, 8], "dtype": "uint8", "step": 0.05, "transfer": transfer}
+    d["animation"] = {
+        "start": 1,
+        "end": 2,
+        "tracks": [{"target": "camera.fov", "keys": [{"frame": 1, "value": 40}, {"frame": 2, "value": 41}]}],
+    }
     errors = messages(d, limits)
     if "triangles" in needle:
         needle = needle.replace("12 triangles", "17 triangles")  # box 12 + 2 rectangles + 1 inline triangle

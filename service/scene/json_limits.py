@@ -6,7 +6,7 @@ many. So what the limits bound is counted first, in cheap passes: the nesting
 depth (``max_json_depth``; a scene 1,000 levels deep would otherwise reach
 Python's recursion limit) on the JSON text, then, on the plain document that
 ``json.loads`` returned, the shapes, spheres, lights, inline triangles and vertices,
-and the voxels a raw volume's ``dims`` state. Triangles include what a shape will
+the animation's keys, and the voxels a raw volume's ``dims`` state. Triangles include what a shape will
 become: a mesh's faces × 4 per ``subdivide`` level (`Mesh.triangle_count`), and
 the cut of a smooth shape or terrain, counted by its own model's
 ``triangle_count`` (that one shape's model is built: its control points are
@@ -150,6 +150,12 @@ def count_problems(data: Any, limits: Limits) -> list[str]:
     lights = data.get("lights")
     if isinstance(lights, list) and len(lights) > limits.max_lights:
         errors.append(f"lights: {len(lights)} lights exceed the limit max_lights={limits.max_lights}")
+    animation = data.get("animation")  # counted before a million keys are validated (20 s, 1.5 GiB for a 25 MB scene)
+    tracks = animation.get("tracks") if isinstance(animation, dict) else None
+    if isinstance(tracks, list):
+        keys = sum(len(t["keys"]) for t in tracks if isinstance(t, dict) and isinstance(t.get("keys"), list))
+        if keys > limits.max_animation_keys:
+            errors.append(f"animation.tracks: {keys} keys exceed the limit max_animation_keys={limits.max_animation_keys}")
     volume = data.get("volume")
     dims = volume.get("dims") if isinstance(volume, dict) else None
     if isinstance(dims, list) and len(dims) == 3 and all(type(n) is int and n >= 1 for n in dims):
