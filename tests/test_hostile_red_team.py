@@ -16,7 +16,8 @@ Findings (fixed where the check belongs, the reader's module):
   refuses (a component past 255 bytes) is exit 2 naming the field (`service/scene_files.py`), and so are textures
   past ``max_texture_texels`` in an in-process render (`service/cli.py`): they were tracebacks;
 * a tile upload whose EXR's data window is not the tile's splat region is refused from the header, before
-  OpenImageIO decodes it (`service/protocol/tile_result.py`; only the claimant, with its fence, gets that far);
+  OpenImageIO decodes it (`service/protocol/tile_result.py`; only the claimant, with its fence, gets that far), and
+  so is a BDPT light image outside the film window (`service/imaging/light_image.py`);
 * PLY face indices of a float type are refused, not cast (2.5 was read as vertex 2: `service/scene/meshfile.py`).
 
 Real files, the real readers; the HTTP probes go to a real API (`api_farm`: real redis-server and uvicorn).
@@ -400,6 +401,43 @@ def test_a_tile_upload_whose_exr_lies_about_its_window_is_a_422_naming_it(api_fa
         assert "body: not a tile result EXR: the EXR's data window [0, 512) x [0, 512) is not the tile's splat region" in r.json()["detail"]
     finally:
         queue.r.close()
+
+
+def test_a_light_image_outside_the_film_window_is_refused_from_its_header(tmp_path):
+    """A BDPT tile's second part (the light image) claiming 4096 x 4096 of zeros: refused from its header (it was
+    decoded whole, then compared with the film window)."""
+    import OpenImageIO as oiio
+
+    from service.imaging.light_image import CHANNELS as LIGHT
+    from service.protocol.tile_result import CHANNELS, TileResult
+    from service.scene.tiles import Tile
+
+    tile, light = oiio.ImageSpec(16, 16, len(CHANNELS), oiio.FLOAT), oiio.ImageSpec(4096, 4096, len(LIGHT), oiio.FLOAT)
+    tile.channelnames, light.channelnames = CHANNELS, LIGHT
+    for spec, name in ((tile, "tile"), (light, "light")):
+        spec.full_width = spec.full_height = 16
+        spec.attribute("compression", "zip")
+        spec.attribute("name", name)
+    for key, value in (("clfarm:tile", 0), ("clfarm:tile_window", "0 0 16 16"), ("clfarm:samples", 256), ("clfarm:seconds", 0.25)):
+        tile.attribute(key, value)
+    light.attribute("clfarm:light_image", 1)
+    path = str(tmp_path / "light.exr")
+    out = oiio.ImageOutput.create(path)
+    assert out.open(path, [tile, light]), out.geterror()
+    out.write_image(np.zeros((16, 16, len(CHANNELS)), np.float32))
+    assert out.open(path, light, "AppendSubimage"), out.geterror()
+    row = np.zeros((16, 4096, len(LIGHT)), np.float32)
+    for y in range(0, 4096, 16):
+        out.write_scanlines(y, y + 16, 0, row)
+    out.close()
+    tracemalloc.start()
+    try:
+        with pytest.raises(ValueError, match=r"light image: window 0,0 4096x4096 lies outside the film window \(0, 0, 16, 16\)"):
+            TileResult.read_exr(path, region=Tile(0, 0, 0, 16, 16), film_window=(0, 0, 16, 16))
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 16 << 20, peak
 
 
 # -- 5. probes that held (one line each in docs/security.md "Hostile input") -----------------------------------

@@ -151,8 +151,10 @@ def light_pixels(light: LightImage) -> np.ndarray:
     return np.ascontiguousarray(light.rgb, np.float32)
 
 
-def read_light_subimage(inp) -> LightImage | None:
-    """The light image of an open EXR (OpenImageIO ImageInput), or None if it has none."""
+def read_light_subimage(inp, window: tuple[int, int, int, int] | None = None) -> LightImage | None:
+    """The light image of an open EXR (OpenImageIO ImageInput), or None if it has none. With ``window``
+    (the film window x0, y0, x1, y1), a data window outside it is refused from the header, undecoded
+    (`LightImage.check` compared it after reading: a compressed part of zeros can claim gigabytes)."""
     import OpenImageIO as oiio
 
     if not inp.seek_subimage(1, 0):
@@ -164,6 +166,10 @@ def read_light_subimage(inp) -> LightImage | None:
     missing = [c for c in CHANNELS if c not in names]
     if missing:
         raise ValueError(f"light image: lacks channels {missing}")
+    if window is not None and not spec.getattribute("clfarm:light_empty"):
+        x0, y0, x1, y1 = window
+        if spec.x < x0 or spec.y < y0 or spec.x + spec.width > x1 or spec.y + spec.height > y1:
+            raise ValueError(f"light image: window {spec.x},{spec.y} {spec.width}x{spec.height} lies outside the film window {window}")
     px = inp.read_image(1, 0, 0, len(names), oiio.FLOAT)
     if px is None:
         raise ValueError(f"light image: cannot read its pixels: {inp.geterror()}")

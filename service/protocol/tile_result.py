@@ -114,13 +114,20 @@ class TileResult:
         return image_bytes(lambda path: self.write_exr(path, full_width, full_height), ".exr")
 
     @classmethod
-    def read_exr(cls, path: str | os.PathLike, data: bytes | None = None, region: Tile | None = None) -> TileResult:
+    def read_exr(
+        cls,
+        path: str | os.PathLike,
+        data: bytes | None = None,
+        region: Tile | None = None,
+        film_window: tuple[int, int, int, int] | None = None,
+    ) -> TileResult:
         """The tile result in the EXR file at ``path`` (``data``: its bytes, when in memory already),
         checked (ValueError naming the channel or attribute). A file in the layout `to_exr_bytes`
         writes is read by `tile_exr.read_exr_bytes`, any other by OpenImageIO. With ``region`` (an
-        upload's expected splat region), an EXR whose data window is another is refused from its header."""
+        upload's expected splat region), an EXR whose data window is another is refused from its header,
+        and with ``film_window`` a light image (BDPT) whose window lies outside it."""
         fast = read_exr_bytes(Path(path).read_bytes() if data is None else data)
-        return cls._from_exr_tile(fast) if fast is not None else cls._read_exr_oiio(path, region)
+        return cls._from_exr_tile(fast) if fast is not None else cls._read_exr_oiio(path, region, film_window)
 
     @classmethod
     def from_exr_bytes(cls, data: bytes) -> TileResult:
@@ -141,7 +148,9 @@ class TileResult:
         return cls._from_pixels(list(exr.channels), exr.pixels, exr.x, exr.y, w, h, exr.attributes.get, None)
 
     @classmethod
-    def _read_exr_oiio(cls, path: str | os.PathLike, region: Tile | None = None) -> TileResult:
+    def _read_exr_oiio(
+        cls, path: str | os.PathLike, region: Tile | None = None, film_window: tuple[int, int, int, int] | None = None
+    ) -> TileResult:
         import OpenImageIO as oiio
 
         inp = oiio.ImageInput.open(str(path))
@@ -164,7 +173,9 @@ class TileResult:
             if px is None:
                 raise ValueError(f"cannot read tile EXR pixels: {inp.geterror()}")
             px = np.asarray(px, np.float32).reshape(spec.height, spec.width, len(names))
-            return cls._from_pixels(names, px, spec.x, spec.y, spec.width, spec.height, spec.getattribute, read_light_subimage(inp))
+            return cls._from_pixels(
+                names, px, spec.x, spec.y, spec.width, spec.height, spec.getattribute, read_light_subimage(inp, film_window)
+            )
         finally:
             inp.close()
 

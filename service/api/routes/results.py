@@ -262,7 +262,7 @@ def _check_and_store(farm: Farm, job_id: str, tile: int, fence: str, worker: str
 
     def read(path) -> TileResult:
         try:
-            return TileResult.read_exr(path, data, splat_region(expected, scene.film))
+            return TileResult.read_exr(path, data, splat_region(expected, scene.film), scene.film.window())
         except (ValueError, OSError) as e:
             raise ApiError(422, f"body: not a tile result EXR: {e}") from None
 
