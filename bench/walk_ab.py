@@ -14,6 +14,11 @@ bvh_trace / bvh_occluded_walk, as bench.rays and the scalar integrators use them
 --walk lanes: the path tracer's per-lane queries (kernels/integrators/packet_trace.cl,
 LANES rays per work-item, two closest-hit walks in flight), in per-lane mode.
 
+Both trees' programs are built against this tree's device layout (kernels/layout/) and read the
+buffers of this tree's builder, unless --base-builds: then the base's own builder (its worker/,
+.so files included, run in a child process there) writes the base's BVH and its own layout
+heads the base's program, for a base whose leaf layout differs from this tree's.
+
 The ray kinds are bench.rays --scene's: the camera's rays, diffuse bounces off every
 surface, shadow rays to the emitters. Prints, per kind, how many rays' results differ
 between the trees (a change of speed alone must print 0) and new / base speed per CPU
@@ -23,7 +28,12 @@ second (median, quartiles) over --rounds.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
+import pickle
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -78,9 +88,11 @@ __kernel void lanes_occluded(GEOMETRY_PARAMS, __global const float4* org, __glob
 """
 
 
-def _program(dev, root: Path, walk: str, lanes: int, options: tuple[str, ...]):
-    """The program of one tree's kernels (kernels.ROOT pointed at it while its text is expanded)."""
+def _program(dev, root: Path, walk: str, lanes: int, options: tuple[str, ...], layout: str | None = None):
+    """The program of one tree's kernels (kernels.ROOT pointed at it while its text is expanded),
+    headed by ``layout`` (a device-layout prelude) in place of this tree's if given."""
     import kernels
+    from kernels.layout import opencl_prelude
 
     saved = kernels.ROOT
     kernels.ROOT = root / "kernels"
@@ -90,10 +102,40 @@ def _program(dev, root: Path, walk: str, lanes: int, options: tuple[str, ...]):
             text = kernels.source("geometry/trace_rays.cl")
         else:
             text = kernels.source_from_text(LANES_KERNELS, f"#define LANES {lanes}\n")
+        if layout is not None:
+            assert text.startswith(opencl_prelude())
+            text = layout + text[len(opencl_prelude()) :]
         return dev.program(text, ("-cl-mad-enable",) + options if walk == "lanes" else options)
     finally:
         kernels.ROOT = saved
         kernels._source.cache_clear()
+
+
+_BASE_BUILD = """
+import pickle, sys
+from bench import rays as R
+from worker.geometry import GeometryBuffers
+tris, pairs, _, _ = R.scene_geometry(sys.argv[1])
+with open(sys.argv[2], "wb") as f:
+    pickle.dump(GeometryBuffers.build(tris, None, pairs).bvh, f)
+"""
+
+
+def _base_layout(root: Path) -> str:
+    """The device-layout prelude of the tree at ``root`` (a child process there)."""
+    code = "from kernels.layout import opencl_prelude; import sys; sys.stdout.write(opencl_prelude())"
+    env = dict(os.environ, PYTHONPATH=str(root))
+    return subprocess.run([sys.executable, "-c", code], cwd=root, env=env, check=True, capture_output=True, text=True).stdout
+
+
+def _base_bvh(root: Path, scene: str):
+    """The BVH of the scene's geometry as the tree at ``root`` builds it (a child process there)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "bvh.pickle"
+        env = dict(os.environ, PYTHONPATH=str(root))
+        subprocess.run([sys.executable, "-c", _BASE_BUILD, str(Path(scene).resolve()), str(out)], cwd=root, env=env, check=True)
+        with out.open("rb") as f:
+            return pickle.load(f)
 
 
 def main(argv=None) -> int:
@@ -105,6 +147,7 @@ def main(argv=None) -> int:
     ap.add_argument("--lanes", type=int, default=8, help="rays per work-item for --walk lanes")
     ap.add_argument("--rays", type=int, default=150_000, help="bounce and shadow rays (camera: 400x400)")
     ap.add_argument("--rounds", type=int, default=20)
+    ap.add_argument("--base-builds", action="store_true", help="the base tree's builder writes the base's BVH (another layout)")
     args = ap.parse_args(argv)
 
     import pyopencl as cl
@@ -118,8 +161,12 @@ def main(argv=None) -> int:
     geo = GeometryBuffers.build(tris, np.zeros((0, 4), np.float32), pairs)
     dev = default_device()
     trees = {"base": args.base, "new": args.new}
-    progs = {name: _program(dev, Path(root), args.walk, args.lanes, geo.build_options()) for name, root in trees.items()}
-    gargs = geo.upload(dev).kernel_args
+    layouts = {"base": _base_layout(Path(args.base)) if args.base_builds else None, "new": None}
+    progs = {name: _program(dev, Path(root), args.walk, args.lanes, geo.build_options(), layouts[name]) for name, root in trees.items()}
+    gargs = {"new": geo.upload(dev).kernel_args}
+    gargs["base"] = gargs["new"]
+    if args.base_builds:
+        gargs["base"] = dataclasses.replace(geo, bvh=_base_bvh(Path(args.base), args.scene)).upload(dev).kernel_args
     kinds = {
         "camera": ("closest", *R.camera_rays(camera, 400, 400), 3.0e38),
         "bounce": ("closest", *R.bounce_rays(tris, geo.bounds, args.rays, rng), 3.0e38),
@@ -135,10 +182,11 @@ def main(argv=None) -> int:
         dirs[:, :3] = d
         bufs = [cl.Buffer(dev.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a) for a in (org, dirs)]
         out = cl.Buffer(dev.ctx, mf.WRITE_ONLY, 16 * n)
-        jobs[k] = (kind, n, [*gargs, *bufs, np.int32(n), out], out)
+        jobs[k] = (kind, n, {name: [*g, *bufs, np.int32(n), out] for name, g in gargs.items()}, out)
 
     def query(name: str, k: str) -> float:
-        kind, n, kargs, _ = jobs[k]
+        kind, n, kargs_of, _ = jobs[k]
+        kargs = kargs_of[name]
         if args.walk == "single":
             kern = cl.Kernel(progs[name], "trace_closest" if kind == "closest" else "trace_occluded")
             gsize = dev.global_size(n)
