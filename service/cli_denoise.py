@@ -6,8 +6,9 @@ every channel and attribute of the input plus ``denoised.R/G/B``; R G B A are
 copied as they are. ``-o`` may name the input itself (the write is atomic).
 `service.cli` registers the command; this module imports nothing of the CLI.
 
-Exit codes: 0 written; 2 the input is not a clfarm frame (or not readable), or
-pyoidn is not installed (the message says how to install it).
+Exit codes: 0 written; 2 the input is not a clfarm frame (or not readable), ``-o`` cannot be
+written (checked before the denoiser runs), or pyoidn is not installed (the message says how
+to install it).
 """
 
 # Annotations are objects here, not strings (no `from __future__ import annotations`): typer reads
@@ -27,10 +28,16 @@ def denoise(
 ):
     """Denoise a frame EXR with Intel Open Image Denoise into extra channels denoised.R/G/B."""
     from .imaging.denoise import DenoiserMissing, denoise_exr
+    from .output_files import OutputPathError, check_writable
 
     if not source.is_file():
         console.print(f"[red]{source}: no such file[/]", highlight=False)
         raise typer.Exit(2)
+    try:  # (an unwritable -o was an OSError traceback, exit 1, after the whole denoise)
+        check_writable("-o", output, image="frame")
+    except OutputPathError as e:
+        console.print(str(e), style="red", markup=False, highlight=False)
+        raise typer.Exit(2) from None
     try:
         denoise_exr(source, output)
     except (DenoiserMissing, ValueError) as e:

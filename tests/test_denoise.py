@@ -169,3 +169,20 @@ def test_a_farm_job_with_film_denoise_has_the_layer(farm_factory, tmp_path):
     ch, attrs = read_exr(tmp_path / "farm.exr")
     assert set(DENOISED) <= set(ch) and "Open Image Denoise" in attrs["clfarm:denoiser"]
     assert_same_image(tmp_path / "farm.exr", render_in_process(scene))  # the raw channels, as rendered in process
+
+
+@pytest.mark.parametrize("where", ["under-a-file", "a-folder", "not-exr"])
+def test_clfarm_denoise_to_an_output_it_cannot_write_is_exit_2_naming_it(tmp_path, where):
+    """`clfarm denoise IN -o /proc/x.exr` (or under a file) was an OSError traceback and exit 1 once
+    the denoiser had run; now exit 2 naming -o, before anything is read."""
+    from tests.inprocess_cli import clfarm_in_process
+
+    source = tmp_path / "frame.exr"
+    source.write_bytes(b"not read: -o is checked first")
+    (tmp_path / "a-file").write_text("a file, not a folder")
+    target = {"under-a-file": tmp_path / "a-file" / "out.exr", "a-folder": tmp_path, "not-exr": tmp_path / "out.png"}[where]
+    r = clfarm_in_process("denoise", str(source), "-o", str(target))
+    said = " ".join(r.output.split())
+    assert r.exit_code == 2, said
+    assert said.startswith(f"-o {target}"), said
+    assert "Traceback" not in said and sorted(p.name for p in tmp_path.iterdir()) == ["a-file", "frame.exr"]
