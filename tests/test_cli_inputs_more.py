@@ -5,6 +5,7 @@ exit 2 (or 3: no farm there) naming what is wrong, never a traceback, and never 
 from __future__ import annotations
 
 import http.server
+import json
 import os
 import threading
 
@@ -100,3 +101,18 @@ def test_serve_on_a_storage_path_that_cannot_be_a_directory_is_exit_2_naming_it(
     assert r.exit_code == 2, said(r)
     assert "CLFARM_DATA / --data" in said(r) and "cannot be the storage directory" in said(r), said(r)
     assert "Not a directory" in said(r), said(r)
+
+
+@pytest.mark.parametrize("command", ["import", "render", "submit"])
+def test_an_import_integrator_other_than_path_or_photon_is_exit_2_naming_the_option(tmp_path, command):
+    """`clfarm render scene.xml --integrator bdpt` went on to the scene's validation and said
+    `integrator.rr_depth: is not a known field`, naming neither the option nor what it takes."""
+    from gltf_builder import quad_builder
+
+    scene = tmp_path / "quad.gltf"
+    scene.write_text(json.dumps(quad_builder().doc([])))
+    extra = {"import": ["-o", tmp_path / "out.json"], "render": ["-o", tmp_path / "out.exr", "--in-process"], "submit": []}[command]
+    r = clfarm_in_process(command, scene, *extra, "--integrator", "bdpt", env={"CLFARM_URL": "http://127.0.0.1:9"})
+    assert r.exit_code == 2, said(r)
+    assert "--integrator: 'bdpt' is not one of path, photon" in said(r), said(r)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["quad.gltf"]

@@ -27,6 +27,8 @@ from rich.markup import escape
 
 from ..scene import Limits, validate_scene
 from . import Options, format_of, import_bytes, import_path, parse_defines, parse_resolution, write_imported
+from .errors import ImportRefused
+from .result import INTEGRATORS
 from .sources import FolderSource, confine
 
 console = Console(stderr=True)
@@ -35,6 +37,9 @@ console = Console(stderr=True)
 def options_of(
     spp: int | None, resolution: str | None, camera: str | None, integrator: str | None, defines: list[str] | None, fps: float = 24.0
 ) -> Options:
+    if integrator is not None and integrator not in INTEGRATORS:
+        # (`--integrator bdpt` went on to the scene's validation: "integrator.rr_depth: is not a known field")
+        raise ImportRefused(f"--integrator: {integrator!r} is not one of {', '.join(INTEGRATORS)}")
     return Options(
         fps=fps,
         spp=spp,
