@@ -614,8 +614,16 @@ def refine(
     if not re.fullmatch(r"\+?[0-9]+", text):  # (str.isdigit took "++4" and "²", and int() then raised)
         console.print(f"[red]--spp: must be +N (samples to add) or N (the new spp), not {spp!r}[/]", highlight=False)
         raise typer.Exit(2)
+    if text.startswith("+") and int(text) < 1:
+        console.print(f"--spp {spp}: add at least 1 sample per pixel", style="red", markup=False, highlight=False)
+        raise typer.Exit(2)
     with _client(_settings(ctx)) as client:
         add = int(text) if text.startswith("+") else int(text) - int(client.job(job, tiles=False)["spp"])
+        if add < 1:  # (the farm's 422 named body.add_spp, which the user never typed)
+            has = int(text) - add
+            said = f"--spp {spp}: job {job} has {has} samples per pixel already; refine to more, or add some with +N"
+            console.print(said, style="red", markup=False, highlight=False)
+            raise typer.Exit(2)
         done = client.refine(job, add)
         out.print(f"{job} {done['state']}: samples {done['first_sample']} to {done['spp']} per pixel")
 

@@ -133,6 +133,23 @@ def test_refine_refuses_unfinished_jobs_and_integrators_that_cannot(api_farm):  
     assert bad.exit_code == 2 and "--spp: must be +N" in bad.stdout + bad.stderr
 
 
+@pytest.mark.parametrize(
+    "spp, message",
+    [
+        ("2", "--spp 2: job {} has 2 samples per pixel already; refine to more, or add some with +N"),
+        ("1", "--spp 1: job {} has 2 samples per pixel already; refine to more, or add some with +N"),
+        ("+0", "--spp +0: add at least 1 sample per pixel"),
+    ],
+)
+def test_refine_to_no_more_samples_is_exit_2_naming_the_option(api_farm, spp, message):  # noqa: F811
+    """`clfarm refine J --spp 8` of a job at 12 spp (or +0) sent add_spp <= 0, and the farm's 422
+    named `body.add_spp`, which the user never typed."""
+    jid = api_farm.client.submit(tiny_scene(16, 16, 16, spp=2, name="r"))["id"]
+    r = clfarm(api_farm, "refine", jid, "--spp", spp)
+    assert r.exit_code == 2 and message.format(jid) in " ".join((r.stdout + r.stderr).split()), r.stdout + r.stderr
+    assert api_farm.client.job(jid, tiles=False)["spp"] == 2
+
+
 def clfarm(farm, *args: str):
     """The CLI against the farm, in this process (tests/inprocess_cli.py)."""
     auth = ["--token", farm.settings.token] if farm.settings.token else []
