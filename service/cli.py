@@ -227,7 +227,7 @@ _FPS = typer.Option(
 @_fail_on_errors
 def import_file(
     ctx: typer.Context,
-    file: Path = typer.Argument(..., help="a .gltf, .glb or Mitsuba 3 .xml scene"),
+    file: Path = typer.Argument(..., help="a glTF 2.0 (.gltf, .glb), Mitsuba 3 (.xml) or Wavefront OBJ (.obj, its MTL beside it) scene"),
     output: Path = typer.Option(..., "-o", "--output", help="the clfarm scene JSON to write (its files go beside it)"),
     spp: int | None = typer.Option(None, "--spp", min=1, metavar="N", help="override the samples per pixel (>= 1)"),
     resolution: str | None = _RESOLUTION,
@@ -371,7 +371,9 @@ _ALLOW_OUTSIDE_HELP = "also upload files the scene names outside its own folder 
 @_fail_on_errors
 def submit(
     ctx: typer.Context,
-    scene: Path = typer.Argument(..., help="scene JSON; meshes named by path are uploaded"),
+    scene: Path = typer.Argument(
+        ..., help="a clfarm scene JSON (the files it names by path are uploaded), or a .gltf/.glb/.xml/.obj to import first"
+    ),
     priority: int = typer.Option(50, "--priority", "-p", min=0, max=100, help="0-100, higher first"),
     spp: int | None = typer.Option(None, "--spp", min=1, metavar="N", help="override the samples per pixel (>= 1)"),
     client_token: str | None = typer.Option(None, "--client-token", help="idempotency key: resubmitting returns the same job"),
@@ -382,7 +384,7 @@ def submit(
         None, "--require-tags", help="comma-separated worker tags (big-mem,avx512): only workers with all of them render it"
     ),
     frames: str | None = typer.Option(
-        None, "--frames", help="render these frames of the scene's animation: A-B[xS], inclusive (e.g. 1-120x2)"
+        None, "--frames", help="render these frames of the scene's animation: A, A-B or A-BxS (every S-th), inclusive (e.g. 1-120x2)"
     ),
     resolution: str | None = _RESOLUTION,
     camera: str | None = _CAMERA,
@@ -415,8 +417,10 @@ def submit(
 def status(
     ctx: typer.Context,
     job: str | None = typer.Argument(None, help="a job id; without it, the recent jobs"),
-    state: str | None = typer.Option(None, "--state", help="list only jobs in this state"),
-    limit: int = typer.Option(20, "--limit", min=1, max=500),
+    state: str | None = typer.Option(
+        None, "--state", help="list only jobs in this state: queued, running, assembling, done, failed or cancelled"
+    ),
+    limit: int = typer.Option(20, "--limit", min=1, max=500, help="list at most this many jobs, newest first"),
     as_json: bool = typer.Option(False, "--json", help="print the API's JSON"),
 ):
     """A job's state, counts and failing tiles, or a table of recent jobs."""
@@ -660,7 +664,7 @@ app.add_typer(workers_app, name="workers")
 
 @workers_app.callback(invoke_without_command=True)
 @_fail_on_errors
-def workers(ctx: typer.Context, as_json: bool = typer.Option(False, "--json")):
+def workers(ctx: typer.Context, as_json: bool = typer.Option(False, "--json", help="print the API's JSON")):
     """The farm's workers (live ones first) and what they are doing; see the commands for operating them."""
     if ctx.invoked_subcommand is not None:
         return
@@ -1068,7 +1072,7 @@ def _render_on_farm(
 @_fail_on_errors
 def render(
     ctx: typer.Context,
-    scene: Path = typer.Argument(..., help="scene JSON"),
+    scene: Path = typer.Argument(..., help="a clfarm scene JSON, or a .gltf/.glb/.xml/.obj to import first"),
     output: Path = typer.Option(..., "-o", "--output", help="the EXR to write"),
     spp: int | None = typer.Option(None, "--spp", min=1, metavar="N", help="override the samples per pixel (>= 1)"),
     preview: Path | None = typer.Option(None, "--preview", help="also write a PNG preview"),

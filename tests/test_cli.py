@@ -393,6 +393,25 @@ def test_help_shows_every_options_environment_variable_and_default():
         assert "--allow-outside-files" in help_text(command)
 
 
+def test_every_option_has_help_and_the_frames_syntax_survives_rich_markup():
+    """`clfarm submit --help` printed `--frames ... A-B, inclusive (e.g. 1-120x2)`: rich took the
+    hand-written `[xS]` for a markup tag and dropped it; `clfarm workers --json` had no help at all."""
+    import click
+    import typer
+
+    from service.cli import app
+
+    def options_without_help(command: click.Command, path: str) -> list[str]:
+        found = [f"{path} {p.opts[0]}" for p in command.params if isinstance(p, click.Option) and not p.help]
+        for name, sub in getattr(command, "commands", {}).items():
+            found += options_without_help(sub, f"{path} {name}")
+        return found
+
+    assert options_without_help(typer.main.get_command(app), "clfarm") == []
+    submit = " ".join(clfarm_in_process("submit", "--help").stdout.split())
+    assert "A, A-B or A-BxS (every S-th), inclusive (e.g. 1-120x2)" in submit, submit
+
+
 def test_version_prints_the_package_version():
     from service import __version__
 
