@@ -592,7 +592,10 @@ def logs(
     """The job's log (workers' failures and takeovers), or with --tile N what the worker logged on each failed attempt of tile N."""
     with _client(_settings(ctx)) as client:
         if tile is None:
-            for line in client.job(job, tiles=False).get("log") or []:
+            lines = client.job(job, tiles=False).get("log") or []
+            if not lines:  # (it printed nothing at all: a wrong command, or no log?)
+                console.print(f"job {job} has no log: no worker failed or lost one of its tasks", markup=False, highlight=False)
+            for line in lines:
                 out.print(line, markup=False, highlight=False)
             return
         attempts = client.tile_log(job, tile)["attempts"]

@@ -116,3 +116,13 @@ def test_an_import_integrator_other_than_path_or_photon_is_exit_2_naming_the_opt
     assert r.exit_code == 2, said(r)
     assert "--integrator: 'bdpt' is not one of path, photon" in said(r), said(r)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["quad.gltf"]
+
+
+def test_logs_of_a_job_without_log_lines_says_so(api_farm):
+    """`clfarm logs JOB` of a job nothing had failed in printed nothing at all, as `clfarm logs JOB
+    --tile N` says `tile N of job J has not failed`; stdout stays the log's lines (none)."""
+    jid = api_farm.client.submit(tiny_scene(name="quiet"))["id"]
+    r = clfarm_in_process("logs", jid, env={"CLFARM_URL": api_farm.url})
+    assert r.exit_code == 0 and r.stdout == "", said(r)
+    assert f"job {jid} has no log: no worker failed or lost one of its tasks" in " ".join(r.stderr.split()), said(r)
+    api_farm.client.delete(jid)
