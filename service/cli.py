@@ -223,6 +223,33 @@ _FPS = typer.Option(
 )
 
 
+def _refuse_import_options(ctx: typer.Context, scene: Path) -> None:
+    """Exit 2 when options that act only on an import (--resolution, --camera, --integrator, -D, --fps)
+    come with a clfarm scene JSON: they were ignored, and `render mesh.json --resolution 64x64` rendered
+    the scene's own 320x240."""
+    if scene.suffix.lower() in (".gltf", ".glb", ".xml", ".obj"):  # (service.importers.FORMATS, not imported for a JSON)
+        return
+    given = [
+        name
+        for param, name in (
+            ("resolution", "--resolution"),
+            ("camera", "--camera"),
+            ("integrator", "--integrator"),
+            ("defines", "-D"),
+            ("fps", "--fps"),
+        )
+        # (by name: typer carries its own copy of click, whose ParameterSource is not click's)
+        if getattr(ctx.get_parameter_source(param), "name", "DEFAULT") != "DEFAULT"
+    ]
+    if given:
+        said = (
+            f"{', '.join(given)}: only for a file that is imported (.gltf, .glb, .xml, .obj); {scene} is a clfarm scene: "
+            "set its film, camera and integrator in the JSON (--spp and --frame apply to both)"
+        )
+        console.print(said, style="red", markup=False, highlight=False)
+        raise typer.Exit(EXIT_BAD_INPUT)
+
+
 @app.command("import")
 @_fail_on_errors
 def import_file(
@@ -394,6 +421,7 @@ def submit(
 ):
     """Upload the files the scene names (meshes, textures, volume grid) and submit it (a .gltf/.glb/.xml/.obj is
     imported first); prints the job id."""
+    _refuse_import_options(ctx, scene)
     from .importers import format_of
     from .importers.cli_commands import options_of, submit_importable
 
@@ -1091,6 +1119,7 @@ def render(
 ):
     """Render a scene to an EXR (a .gltf/.glb/.xml/.obj is imported first): through the configured farm, or a temporary local one."""
     settings = _settings(ctx)
+    _refuse_import_options(ctx, scene)
     if scene.suffix.lower() == ".json" and not (resolution or camera or integrator or defines):
         # a clfarm scene without import options: the importers (glTF, Mitsuba; ~a third of
         # the CLI's start-up imports) have nothing to do, so they are not imported

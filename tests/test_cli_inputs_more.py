@@ -126,3 +126,25 @@ def test_logs_of_a_job_without_log_lines_says_so(api_farm):
     assert r.exit_code == 0 and r.stdout == "", said(r)
     assert f"job {jid} has no log: no worker failed or lost one of its tasks" in " ".join(r.stderr.split()), said(r)
     api_farm.client.delete(jid)
+
+
+@pytest.mark.parametrize("command", ["render", "submit"])
+@pytest.mark.parametrize(
+    "options, named",
+    [
+        (["--resolution", "64x64"], "--resolution"),
+        (["--camera", "main", "-D", "spp=4"], "--camera, -D"),
+        (["--integrator", "photon"], "--integrator"),
+        (["--fps", "30"], "--fps"),
+    ],
+)
+def test_import_options_with_a_clfarm_scene_json_are_exit_2_naming_them(tmp_path, command, options, named):
+    """`clfarm render mesh.json --resolution 64x64` rendered the scene's own 320x240: the import
+    options were ignored without a word for a clfarm scene JSON."""
+    scene = tmp_path / "tiny.json"
+    scene.write_text(json.dumps(tiny_scene(name="json")))
+    extra = ["-o", tmp_path / "out.exr", "--in-process"] if command == "render" else []
+    r = clfarm_in_process(command, scene, *extra, *options, env={"CLFARM_URL": "http://127.0.0.1:9"})
+    assert r.exit_code == 2, said(r)
+    assert f"{named}: only for a file that is imported (.gltf, .glb, .xml, .obj); {scene} is a clfarm scene" in said(r), said(r)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tiny.json"]
