@@ -265,7 +265,9 @@ def import_file(
 ):
     """Convert a glTF 2.0, Mitsuba 3 or Wavefront OBJ (+MTL) scene into a clfarm scene JSON and the files it needs; prints the warnings."""
     from .importers.cli_commands import import_to, options_of
+    from .output_files import check_writable
 
+    check_writable("-o", output)  # (a folder as -o was an IsADirectoryError traceback once the file was imported)
     written = import_to(file, output, options_of(spp, resolution, camera, integrator, defines, fps), _settings(ctx).limits)
     console.print(f"wrote {output} and {len(written) - 1} file(s) beside it")
 

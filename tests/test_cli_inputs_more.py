@@ -148,3 +148,18 @@ def test_import_options_with_a_clfarm_scene_json_are_exit_2_naming_them(tmp_path
     assert r.exit_code == 2, said(r)
     assert f"{named}: only for a file that is imported (.gltf, .glb, .xml, .obj); {scene} is a clfarm scene" in said(r), said(r)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["tiny.json"]
+
+
+@pytest.mark.parametrize("where", ["a-folder", "under-a-file"])
+def test_import_to_an_output_it_cannot_write_is_exit_2_naming_it(tmp_path, where):
+    """`clfarm import x.gltf -o FOLDER` was an IsADirectoryError traceback (exit 1) after the import;
+    under a file it said `[Errno 20] ...` without naming -o."""
+    from gltf_builder import quad_builder
+
+    scene = tmp_path / "quad.gltf"
+    scene.write_text(json.dumps(quad_builder().doc([])))
+    (tmp_path / "a-file").write_text("a file, not a folder")
+    target = {"a-folder": tmp_path, "under-a-file": tmp_path / "a-file" / "scene.json"}[where]
+    r = clfarm_in_process("import", scene, "-o", target)
+    assert r.exit_code == 2, said(r)
+    assert said(r).startswith(f"-o {target}: cannot be written"), said(r)
