@@ -747,8 +747,11 @@ paths:
       tags:
       - jobs
       summary: Refine Job
-      description: Render a done job on to more samples per pixel, adding them to its stored sums (only the new samples are
+      description: 'Render a done job on to more samples per pixel, adding them to its stored sums (only the new samples are
         rendered).
+
+
+        The body is read as JSON whatever its Content-Type, as PATCH /v1/jobs/{id}''s.'
       operationId: refine_job_v1_jobs__job_id__refine_post
       security:
       - clientToken: []
@@ -762,12 +765,6 @@ paths:
           description: job id
           title: Job Id
         description: job id
-      requestBody:
-        required: true
-        content:
-          application/json:
-            schema:
-              $ref: '#/components/schemas/RefineRequest'
       responses:
         '202':
           description: Successful Response
@@ -805,6 +802,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/ProblemDetails'
           description: Conflict
+        '413':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/ProblemDetails'
+          description: Request Entity Too Large
         '422':
           content:
             application/problem+json:
@@ -817,6 +820,23 @@ paths:
               schema:
                 $ref: '#/components/schemas/ProblemDetails'
           description: Service Unavailable
+      requestBody:
+        required: true
+        description: the samples per pixel to add
+        content:
+          application/json:
+            schema:
+              additionalProperties: false
+              properties:
+                add_spp:
+                  description: 'samples per pixel to add: the job renders samples [spp, spp + add_spp) of every pixel'
+                  minimum: 1
+                  title: Add Spp
+                  type: integer
+              required:
+              - add_spp
+              title: RefineRequest
+              type: object
   /v1/jobs/{job_id}/image.exr:
     get:
       tags:
@@ -3171,18 +3191,6 @@ components:
       title: ProblemDetails
       description: 'Every 4xx/5xx body (RFC 9457): ``errors`` lists field-naming messages (``shapes[3].material.ior: must
         be > 1``).'
-    RefineRequest:
-      properties:
-        add_spp:
-          type: integer
-          minimum: 1.0
-          title: Add Spp
-          description: 'samples per pixel to add: the job renders samples [spp, spp + add_spp) of every pixel'
-      additionalProperties: false
-      type: object
-      required:
-      - add_spp
-      title: RefineRequest
     Session:
       properties:
         auth:

@@ -162,3 +162,19 @@ def test_405_names_the_allowed_methods(http, method, path, allowed):
     assert r.status_code == 405, (r.status_code, r.text)
     assert "Allow" in r.headers, dict(r.headers)
     assert set(r.headers["Allow"].split(", ")) == allowed | ({"HEAD"} if "GET" in allowed else set()), r.headers["Allow"]
+
+
+@pytest.mark.parametrize("content_type", ["text/plain", None, "application/x-www-form-urlencoded"])
+def test_a_refine_sent_without_the_json_type_is_read_as_json(http, content_type):
+    """`curl -X POST -d '{"add_spp": 4}' .../refine` (a form type) was a 422 `body: Input should be a valid
+    dictionary`, while POST /v1/jobs and PATCH /v1/jobs/{id} read their JSON whatever the type (docs/operations.md).
+    Checked on a queued job: past the body, the refine answers 409 (only a done job can be refined)."""
+    headers = {"content-type": content_type} if content_type else {}
+    jid = http.post("/v1/jobs", json=tiny_scene()).json()["id"]
+    r = http.post(f"/v1/jobs/{jid}/refine", content='{"add_spp": 4}', headers=headers)
+    assert r.status_code == 409 and "only a done job can be refined" in r.json()["detail"], r.text
+    bad = http.post(f"/v1/jobs/{jid}/refine", content="add_spp=4", headers=headers)
+    assert bad.status_code == 422 and bad.json()["errors"][0].startswith("body: not valid JSON"), bad.text
+    wrong = http.post(f"/v1/jobs/{jid}/refine", content='{"add_spp": 0}', headers=headers)
+    assert wrong.status_code == 422 and wrong.json()["errors"][0].startswith("body.add_spp: "), wrong.text
+    http.delete(f"/v1/jobs/{jid}")

@@ -8,13 +8,16 @@ not done, or its integrator cannot refine (photon mapping, adaptive sampling).
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends
-from pydantic import BaseModel, ConfigDict, Field, StrictInt
+import json
+
+from fastapi import APIRouter, Depends, Request
+from pydantic import BaseModel, ConfigDict, Field, StrictInt, ValidationError
 
 from ... import refine
 from ...jobs import Job
 from ...users import User
 from ..deps import ApiError, Farm, check_job_owner, current_user, error_responses, get_farm, require_client
+from ..uploads import read_body
 from .jobs import JobPath, _job_or_404
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(require_client)])
@@ -27,13 +30,62 @@ class RefineRequest(BaseModel):
     add_spp: StrictInt = Field(ge=1, description="samples per pixel to add: the job renders samples [spp, spp + add_spp) of every pixel")
 
 
-@router.post("/{job_id}/refine", status_code=202, response_model=Job, responses=error_responses(400, 401, 404, 409, 422, 503))
-def refine_job(req: RefineRequest, job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)) -> Job:
-    """Render a done job on to more samples per pixel, adding them to its stored sums (only the new samples are rendered)."""
-    check_job_owner(farm, user, job_id)
-    job = _job_or_404(farm, job_id, tiles=False)
+# {"add_spp": N} is a few bytes; a body past this is a 413 before it is parsed
+REFINE_BODY_BYTES = 65536
+
+_REFINE_BODY = {
+    "requestBody": {
+        "required": True,
+        "description": "the samples per pixel to add",
+        "content": {"application/json": {"schema": RefineRequest.model_json_schema()}},
+    }
+}
+
+
+@router.post(
+    "/{job_id}/refine",
+    status_code=202,
+    response_model=Job,
+    openapi_extra=_REFINE_BODY,
+    responses=error_responses(400, 401, 404, 409, 413, 422, 503),
+)
+async def refine_job(request: Request, job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)) -> Job:
+    """Render a done job on to more samples per pixel, adding them to its stored sums (only the new samples are rendered).
+
+    The body is read as JSON whatever its Content-Type, as PATCH /v1/jobs/{id}'s."""
+    # (read by hand: FastAPI's model parameter refused `curl -d '{"add_spp": 4}'`, a form type, with a 422
+    # `body: Input should be a valid dictionary`)
+    from starlette.concurrency import run_in_threadpool
+
+    job = await run_in_threadpool(_owned_job, farm, user, job_id)  # (looked up first: another user's job is a 404 whatever the body)
+    req = _refine_request(await read_body(request, REFINE_BODY_BYTES, "body", ""))
+    return await run_in_threadpool(_refine, farm, job, req.add_spp)
+
+
+def _refine_request(body: bytes) -> RefineRequest:
+    """The body as a `RefineRequest`, or 422 naming each wrong field (``body.add_spp: ...``)."""
     try:
-        refine.refine(farm.queue, farm.storage, farm.settings.limits, job, req.add_spp)
+        data = json.loads(body or b"null")
+    except (ValueError, UnicodeDecodeError) as e:  # (an integer past Python's 4300 digits is a ValueError too)
+        raise ApiError(422, "the request is invalid", [f"body: not valid JSON: {e}"]) from None
+    if not isinstance(data, dict):
+        raise ApiError(422, "the request is invalid", ["body: must be a JSON object"])
+    try:
+        return RefineRequest.model_validate(data)
+    except ValidationError as e:
+        errors = [f"{'.'.join(['body', *map(str, err['loc'])])}: {err['msg']}" for err in e.errors()]
+        raise ApiError(422, "the request is invalid", errors) from None
+
+
+def _owned_job(farm: Farm, user: User, job_id: str) -> Job:
+    check_job_owner(farm, user, job_id)
+    return _job_or_404(farm, job_id, tiles=False)
+
+
+def _refine(farm: Farm, job: Job, add_spp: int) -> Job:
+    job_id = job.id
+    try:
+        refine.refine(farm.queue, farm.storage, farm.settings.limits, job, add_spp)
     except refine.RefineRefused as e:
         raise ApiError(e.status, e.detail, e.errors or None) from None
     farm.assembler.forget(job_id)  # this instance's parsed scene has the old spp
