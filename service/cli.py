@@ -148,7 +148,7 @@ def _exit_on_farm_error(e: Exception) -> None:
     if client is not None and isinstance(e, client.FarmError):
         console.print(f"[red]{e.detail}[/]", highlight=False)
         for m in e.errors:
-            if m != e.detail:
+            if m not in e.detail:  # (a refusal's detail often is its one error behind the job's id: printed twice)
                 console.print(f"  {m}", markup=False, highlight=False)
         raise typer.Exit(EXIT_BAD_INPUT if 400 <= e.status < 500 else EXIT_UNREACHABLE) from None
     if httpx is not None and isinstance(e, httpx.TransportError):

@@ -163,3 +163,21 @@ def test_import_to_an_output_it_cannot_write_is_exit_2_naming_it(tmp_path, where
     r = clfarm_in_process("import", scene, "-o", target)
     assert r.exit_code == 2, said(r)
     assert said(r).startswith(f"-o {target}: cannot be written"), said(r)
+
+
+def test_a_refusal_whose_detail_holds_its_error_prints_it_once(capsys):
+    """`clfarm refine` of a photon job printed `job J: integrator.type: photon mapping cannot be refined ...`
+    and then the same reason again as its error line; errors the detail does not hold are still listed."""
+    import typer
+
+    from service.cli import _exit_on_farm_error
+    from service.client import FarmError
+
+    reason = "integrator.type: photon mapping cannot be refined"
+    with pytest.raises(typer.Exit) as refused:
+        _exit_on_farm_error(FarmError(409, f"job abc: {reason}", [reason]))
+    assert refused.value.exit_code == 2
+    assert capsys.readouterr().err.count(reason) == 1
+    with pytest.raises(typer.Exit):
+        _exit_on_farm_error(FarmError(422, "the request is invalid", ["body.add_spp: Input should be greater than or equal to 1"]))
+    assert "  body.add_spp: Input should be greater than or equal to 1" in capsys.readouterr().err
