@@ -578,7 +578,10 @@ def fetch(
             return
         written = fetch_frames(client, job, output, frame, preview)
         total = sum(size for _, size in written)
-        console.print(f"wrote {len(written)} frame(s): {written[0][0]} .. {written[-1][0]} ({total} bytes)", highlight=False)
+        if len(written) == 1:  # (it said "wrote 1 frame(s): f12.exr .. f12.exr")
+            console.print(f"wrote {written[0][0]} ({total} bytes)", highlight=False)
+        else:
+            console.print(f"wrote {len(written)} frame(s): {written[0][0]} .. {written[-1][0]} ({total} bytes)", highlight=False)
 
 
 @app.command()

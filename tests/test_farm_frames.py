@@ -248,7 +248,8 @@ def test_cli_submit_frames_wait_retry_frame_and_fetch_one_frame(shared_farm, tmp
     bad = clfarm("submit", path, "--frames", "1-9", env=env)
     assert bad.returncode == 2 and "--frames: 1-9 is outside the scene's animation frames 1-4" in bad.stderr and not bad.stdout
     before = tmp_path / "before.exr"
-    assert clfarm("fetch", jid, "--frame", 4, "-o", before, env=env).returncode == 0
+    one = clfarm("fetch", jid, "--frame", 4, "-o", before, env=env)
+    assert one.returncode == 0 and " ".join(one.stderr.split()) == f"wrote {before} ({before.stat().st_size} bytes)", one.stderr
     # What fetch refuses, said by the function the command runs (each names its option).
     from service.cli_frames import fetch_frames
 
