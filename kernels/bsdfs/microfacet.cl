@@ -114,7 +114,7 @@ inline lv3 ggx_sample_visible(lv3 wo, lv2 u, lf ax, lf ay) {
 inline lf ggx_visible_pdf(lv3 wo, lv3 h, lf ax, lf ay) {
     lf woh = v3_dot(wo, h);
     lf p = ggx_G1(wo, ax, ay) * woh * ggx_D(h, ax, ay) / wo.z;
-    return (woh > 0.0f) & (wo.z > 0.0f) ? p : LF(0.0f);
+    return ((woh > 0.0f) & (wo.z > 0.0f)) ? p : LF(0.0f);
 }
 
 // ---- Beckmann ----
@@ -124,7 +124,7 @@ inline lf beckmann_D(lv3 h, lf ax, lf ay) {
     lf x = h.x / ax, y = h.y / ay;
     lf z2 = lf_max(h.z * h.z, LF(1.0e-12f));  // >= 1e-12: z2^2 stays a normal float; exp() is 0 long before
     lf d = lf_exp(-(x * x + y * y) / z2) / (PI_F * ax * ay * z2 * z2);
-    return (h.z > 0.0f) & (d * h.z > 1.0e-20f) ? d : LF(0.0f);
+    return ((h.z > 0.0f) & (d * h.z > 1.0e-20f)) ? d : LF(0.0f);
 }
 
 // G1(w), Mitsuba 3's rational approximation (see the top of the file); 0 at grazing w.z = 0, 1 along the normal.
@@ -132,7 +132,7 @@ inline lf beckmann_G1(lv3 w, lf ax, lf ay) {
     lf xy = ax * ax * w.x * w.x + ay * ay * w.y * w.y;
     lf a = lf_abs(w.z) * lf_rsqrt(lf_max(xy, LF(1.0e-30f)));
     lf g = (3.535f * a + 2.181f * a * a) / (1.0f + 2.276f * a + 2.577f * a * a);
-    return (a >= 1.6f) | (xy <= 0.0f) ? LF(1.0f) : g;
+    return ((a >= 1.6f) | (xy <= 0.0f)) ? LF(1.0f) : g;
 }
 
 inline lf beckmann_G2_separable(lv3 wo, lv3 wi, lf ax, lf ay) { return beckmann_G1(wo, ax, ay) * beckmann_G1(wi, ax, ay); }
@@ -174,7 +174,7 @@ inline lv3 beckmann_sample_visible(lv3 wo, lv2 u, lf ax, lf ay) {
 inline lf beckmann_visible_pdf(lv3 wo, lv3 h, lf ax, lf ay) {
     lf woh = v3_dot(wo, h);
     lf p = beckmann_G1(wo, ax, ay) * woh * beckmann_D(h, ax, ay) / wo.z;
-    return (woh > 0.0f) & (wo.z > 0.0f) ? p : LF(0.0f);
+    return ((woh > 0.0f) & (wo.z > 0.0f)) ? p : LF(0.0f);
 }
 
 // ---- the rough BSDFs' distribution switch: `beckmann` per lane, GGX in one branch when no lane is Beckmann ----

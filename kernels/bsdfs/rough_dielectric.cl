@@ -84,7 +84,7 @@ inline lf rough_dielectric_pdf(lv3 wo, lv3 wi, lf ax, lf ay, li beckmann, lf eta
     lf den = wih + woh / etap;
     lf jac = refl ? 1.0f / (4.0f * lf_abs(woh)) : lf_abs(wih) / (den * den);
     lf p = dvis * jac * (refl ? F : 1.0f - F);
-    return ok & (den != 0.0f) ? p : LF(0.0f);
+    return (ok & (den != 0.0f)) ? p : LF(0.0f);
 }
 
 inline li rough_dielectric_sample(lv3 wo, lf u_lobe, lv2 u, lf ax, lf ay, li beckmann, lf eta, lv3 tint_r, lv3 tint_t, BsdfSample* s) {

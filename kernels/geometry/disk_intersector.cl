@@ -42,7 +42,7 @@ inline RT P##_hit(__global const float* restrict e, RT ox, RT oy, RT oz, RT dx, 
     RT within = (RT)(1.0f);                                                                                     \
     if (e[DSK_MOVING_ROW] != 0.0f) { /* (uniform over the packet: one record) */                                \
         const RT s = (ray_time - e[MDK_T_LO_ROW]) * e[MDK_T_INV_ROW];                                           \
-        within = (ray_time >= e[MDK_T_LO_ROW]) & (ray_time < e[MDK_T_HI_ROW]) ? (RT)(1.0f) : (RT)(0.0f);        \
+        within = ((ray_time >= e[MDK_T_LO_ROW]) & (ray_time < e[MDK_T_HI_ROW])) ? (RT)(1.0f) : (RT)(0.0f);      \
         cx = e[MDK_C0_X_ROW] + s * e[MDK_DC_X_ROW], cy = e[MDK_C0_Y_ROW] + s * e[MDK_DC_Y_ROW];                 \
         cz = e[MDK_C0_Z_ROW] + s * e[MDK_DC_Z_ROW];                                                             \
         const RT ax = e[MDK_A0_X_ROW] + s * e[MDK_DA_X_ROW], ay = e[MDK_A0_Y_ROW] + s * e[MDK_DA_Y_ROW];        \
@@ -63,7 +63,7 @@ inline RT P##_hit(__global const float* restrict e, RT ox, RT oy, RT oz, RT dx, 
     const RT px = t * dx - qx, py = t * dy - qy, pz = t * dz - qz; /* p - c */                                  \
     const RT x = px * gxx + py * gxy + pz * gxz;                                                                \
     const RT y = px * gyx + py * gyy + pz * gyz;                                                                \
-    const RT ok = (den != 0.0f) & (t > 0.0f) & (x * x + y * y <= 1.0f) & (within > 0.0f) ? (RT)(1.0f) : (RT)(0.0f); \
+    const RT ok = ((den != 0.0f) & (t > 0.0f) & (x * x + y * y <= 1.0f) & (within > 0.0f)) ? (RT)(1.0f) : (RT)(0.0f); \
     *bu = 0.5f * (x - y);                                                                                       \
     *bv = 0.5f * (y + 1.0f);                                                                                    \
     return ok > 0.0f ? t : (RT)(-1.0f);                                                                         \

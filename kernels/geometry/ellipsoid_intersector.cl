@@ -58,7 +58,7 @@ inline RT P##_hit(__global const float* restrict e, RT ox, RT oy, RT oz, RT dx, 
     const RT t0 = c0 / (qq == 0.0f ? (RT)(1.0f) : qq);                                                         \
     const RT t1 = qq * inva;                                                                                   \
     RT t = c0 > tol ? MIN(t0, t1) : (b < 0.0f ? t1 : (c0 < -tol ? t0 : (RT)(-1.0f)));                          \
-    t = (disc >= 0.0f) & (a > 0.0f) ? t : (RT)(-1.0f);                                                         \
+    t = ((disc >= 0.0f) & (a > 0.0f)) ? t : (RT)(-1.0f);                                                       \
     /* the object point u = f + t g, its world normal A^-T u, octahedral */                                    \
     const RT ux = fx + t * gx, uy = fy + t * gy, uz = fz + t * gz;                                             \
     const RT wx = m00 * ux + m10 * uy + m20 * uz, wy = m01 * ux + m11 * uy + m21 * uz;                         \
@@ -91,7 +91,7 @@ inline RT P##_hit(__global const float* restrict e, RT ox, RT oy, RT oz, RT dx, 
                   RT* nu, RT* nv) {                                                                            \
     /* the segment's own time (as a moving triangle's: geometry/moving_triangle_intersector.cl) */            \
     const RT time = (ray_time - e[MSP_T_LO_ROW]) * e[MSP_T_INV_ROW];                                           \
-    const RT within = (ray_time >= e[MSP_T_LO_ROW]) & (ray_time < e[MSP_T_HI_ROW]) ? (RT)(1.0f) : (RT)(0.0f);  \
+    const RT within = ((ray_time >= e[MSP_T_LO_ROW]) & (ray_time < e[MSP_T_HI_ROW])) ? (RT)(1.0f) : (RT)(0.0f);  \
     RT fx = ox - (e[MSP_C_X_ROW] + time * e[MSP_D_X_ROW]);                                                     \
     RT fy = oy - (e[MSP_C_Y_ROW] + time * e[MSP_D_Y_ROW]);                                                     \
     RT fz = oz - (e[MSP_C_Z_ROW] + time * e[MSP_D_Z_ROW]);                                                     \
@@ -123,7 +123,7 @@ inline RT P##_hit(__global const float* restrict e, RT ox, RT oy, RT oz, RT dx, 
     const RT t0 = c0 / (qq == 0.0f ? (RT)(1.0f) : qq);                                                         \
     const RT t1 = qq * inva;                                                                                   \
     RT t = c0 > tol ? MIN(t0, t1) : (b < 0.0f ? t1 : (c0 < -tol ? t0 : (RT)(-1.0f)));                          \
-    t = (disc >= 0.0f) & (a > 0.0f) & (within > 0.0f) ? t : (RT)(-1.0f);                                      \
+    t = ((disc >= 0.0f) & (a > 0.0f) & (within > 0.0f)) ? t : (RT)(-1.0f);                                    \
     const RT ux = fx + t * gx, uy = fy + t * gy, uz = fz + t * gz;                                             \
     /* the world normal: u itself for a sphere, A^-T u for an ellipsoid */                                    \
     const RT wx = mapped ? i00 * ux + i10 * uy + i20 * uz : ux;                                                \

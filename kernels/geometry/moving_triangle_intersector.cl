@@ -31,7 +31,7 @@ inline RT P##_hit(__global const float* restrict e, RT ox, RT oy, RT oz, RT dx, 
                   RT* bu, RT* bv) {                                                                             \
     /* the segment's own time: (u - t_lo) / (t_hi - t_lo); outside [t_lo, t_hi) the ray misses it */          \
     const RT time = (ray_time - e[MTR_T_LO_ROW]) * e[MTR_T_INV_ROW];                                            \
-    const RT within = (ray_time >= e[MTR_T_LO_ROW]) & (ray_time < e[MTR_T_HI_ROW]) ? (RT)(1.0f) : (RT)(0.0f);   \
+    const RT within = ((ray_time >= e[MTR_T_LO_ROW]) & (ray_time < e[MTR_T_HI_ROW])) ? (RT)(1.0f) : (RT)(0.0f); \
     const RT v0x = e[MTR_V0_X_ROW] + time * e[MTR_DV0_X_ROW];                                                   \
     const RT v0y = e[MTR_V0_Y_ROW] + time * e[MTR_DV0_Y_ROW];                                                   \
     const RT v0z = e[MTR_V0_Z_ROW] + time * e[MTR_DV0_Z_ROW];                                                   \
@@ -54,8 +54,8 @@ inline RT P##_hit(__global const float* restrict e, RT ox, RT oy, RT oz, RT dx, 
     const RT dsc = ABS(dx) + ABS(dy) + ABS(dz);                                                                 \
     const RT esc = ABS(e1x) + ABS(e1y) + ABS(e1z) + ABS(e2x) + ABS(e2y) + ABS(e2z);                             \
     const RT tol = (dsc * TRI_TOL * esc) * (ABS(sx) + ABS(sy) + ABS(sz) + esc);                                 \
-    const RT ok = (uu >= -tol) & (vv >= -tol) & (uu + vv <= det + tol) & (det > (dsc * TRI_DET_EPS * esc) * esc) \
-                  & (tt > 0.0f) & (within > 0.0f) ? (RT)(1.0f) : (RT)(0.0f);                                   \
+    const RT ok = ((uu >= -tol) & (vv >= -tol) & (uu + vv <= det + tol) & (det > (dsc * TRI_DET_EPS * esc) * esc) \
+                   & (tt > 0.0f) & (within > 0.0f)) ? (RT)(1.0f) : (RT)(0.0f);                                \
     const RT inv = ok > 0.0f ? 1.0f / det : (RT)(0.0f);                                                         \
     *bu = uu * inv;                                                                                             \
     *bv = vv * inv;                                                                                             \

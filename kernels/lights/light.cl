@@ -264,7 +264,7 @@ inline lf light_pdf_at(const SceneData* sd, li light, lv3 x, lv3 p, lv3 n, lf ti
     lf d2 = v3_dot(d, d);
     lf cosl = lf_abs(v3_dot(n, d)) * lf_rsqrt(d2);
     lf area_pdf = cosl > 0.0f ? h.pmf * d2 / (area * cosl) : LF(0.0f);
-    lf pdf = (h.type == LIGHT_TRIANGLE) | (h.type == LIGHT_DISK) ? area_pdf : LF(0.0f);
+    lf pdf = ((h.type == LIGHT_TRIANGLE) | (h.type == LIGHT_DISK)) ? area_pdf : LF(0.0f);
     li sph = h.type == LIGHT_SPHERE;
     if (lany(sph)) {
         lv4 s = light_sphere(sd, light, sph ? h.index : LI(0));

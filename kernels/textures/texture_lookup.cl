@@ -128,7 +128,7 @@ inline lv3 texture_eval(__global const float4* texels, __global const float4* in
         // D = log2 of the footprint in level-0 texels, in [0, levels - 1]
         const li n_levels = (flags >> TEX_LEVELS_SHIFT) & TEX_LEVELS_MASK;
         const lf texels_wide = width * lf_sqrt(li_to_lf(w * h) * lf_abs(b.x * b.y));
-        lf D = (texels_wide > 1.0f) & !clamped ? lf_log2(texels_wide) : LF(0.0f);
+        lf D = ((texels_wide > 1.0f) & !clamped) ? lf_log2(texels_wide) : LF(0.0f);
         const lf top = li_to_lf(n_levels - 1);
         D = D < top ? D : top;
         D = D >= 0.0f ? D : LF(0.0f);  // (NaN: a level outside the mip chain)
