@@ -148,7 +148,7 @@ def _exit_on_farm_error(e: Exception) -> None:
     if client is not None and isinstance(e, client.FarmError):
         console.print(f"[red]{e.detail}[/]", highlight=False)
         for m in e.errors:
-            if m != e.detail:
+            if m not in e.detail:  # (a refusal's detail often is its one error behind the job's id: printed twice)
                 console.print(f"  {m}", markup=False, highlight=False)
         raise typer.Exit(EXIT_BAD_INPUT if 400 <= e.status < 500 else EXIT_UNREACHABLE) from None
     if httpx is not None and isinstance(e, httpx.TransportError):
@@ -225,11 +225,38 @@ _FPS = typer.Option(
 )
 
 
+def _refuse_import_options(ctx: typer.Context, scene: Path) -> None:
+    """Exit 2 when options that act only on an import (--resolution, --camera, --integrator, -D, --fps)
+    come with a clfarm scene JSON: they were ignored, and `render mesh.json --resolution 64x64` rendered
+    the scene's own 320x240."""
+    if scene.suffix.lower() in (".gltf", ".glb", ".xml", ".obj"):  # (service.importers.FORMATS, not imported for a JSON)
+        return
+    given = [
+        name
+        for param, name in (
+            ("resolution", "--resolution"),
+            ("camera", "--camera"),
+            ("integrator", "--integrator"),
+            ("defines", "-D"),
+            ("fps", "--fps"),
+        )
+        # (by name: typer carries its own copy of click, whose ParameterSource is not click's)
+        if getattr(ctx.get_parameter_source(param), "name", "DEFAULT") != "DEFAULT"
+    ]
+    if given:
+        said = (
+            f"{', '.join(given)}: only for a file that is imported (.gltf, .glb, .xml, .obj); {scene} is a clfarm scene: "
+            "set its film, camera and integrator in the JSON (--spp and --frame apply to both)"
+        )
+        console.print(said, style="red", markup=False, highlight=False)
+        raise typer.Exit(EXIT_BAD_INPUT)
+
+
 @app.command("import")
 @_fail_on_errors
 def import_file(
     ctx: typer.Context,
-    file: Path = typer.Argument(..., help="a .gltf, .glb or Mitsuba 3 .xml scene"),
+    file: Path = typer.Argument(..., help="a glTF 2.0 (.gltf, .glb), Mitsuba 3 (.xml) or Wavefront OBJ (.obj, its MTL beside it) scene"),
     output: Path = typer.Option(..., "-o", "--output", help="the clfarm scene JSON to write (its files go beside it)"),
     spp: int | None = typer.Option(None, "--spp", min=1, metavar="N", help="override the samples per pixel (>= 1)"),
     resolution: str | None = _RESOLUTION,
@@ -240,7 +267,9 @@ def import_file(
 ):
     """Convert a glTF 2.0, Mitsuba 3 or Wavefront OBJ (+MTL) scene into a clfarm scene JSON and the files it needs; prints the warnings."""
     from .importers.cli_commands import import_to, options_of
+    from .output_files import check_writable
 
+    check_writable("-o", output)  # (a folder as -o was an IsADirectoryError traceback once the file was imported)
     written = import_to(file, output, options_of(spp, resolution, camera, integrator, defines, fps), _settings(ctx).limits)
     console.print(f"wrote {output} and {len(written) - 1} file(s) beside it")
 
@@ -373,7 +402,9 @@ _ALLOW_OUTSIDE_HELP = "also upload files the scene names outside its own folder 
 @_fail_on_errors
 def submit(
     ctx: typer.Context,
-    scene: Path = typer.Argument(..., help="scene JSON; meshes named by path are uploaded"),
+    scene: Path = typer.Argument(
+        ..., help="a clfarm scene JSON (the files it names by path are uploaded), or a .gltf/.glb/.xml/.obj to import first"
+    ),
     priority: int = typer.Option(50, "--priority", "-p", min=0, max=100, help="0-100, higher first"),
     spp: int | None = typer.Option(None, "--spp", min=1, metavar="N", help="override the samples per pixel (>= 1)"),
     client_token: str | None = typer.Option(None, "--client-token", help="idempotency key: resubmitting returns the same job"),
@@ -384,7 +415,7 @@ def submit(
         None, "--require-tags", help="comma-separated worker tags (big-mem,avx512): only workers with all of them render it"
     ),
     frames: str | None = typer.Option(
-        None, "--frames", help="render these frames of the scene's animation: A-B[xS], inclusive (e.g. 1-120x2)"
+        None, "--frames", help="render these frames of the scene's animation: A, A-B or A-BxS (every S-th), inclusive (e.g. 1-120x2)"
     ),
     resolution: str | None = _RESOLUTION,
     camera: str | None = _CAMERA,
@@ -394,6 +425,7 @@ def submit(
 ):
     """Upload the files the scene names (meshes, textures, volume grid) and submit it (a .gltf/.glb/.xml/.obj is
     imported first); prints the job id."""
+    _refuse_import_options(ctx, scene)
     from .importers import format_of
     from .importers.cli_commands import options_of, submit_importable
 
@@ -417,8 +449,10 @@ def submit(
 def status(
     ctx: typer.Context,
     job: str | None = typer.Argument(None, help="a job id; without it, the recent jobs"),
-    state: str | None = typer.Option(None, "--state", help="list only jobs in this state"),
-    limit: int = typer.Option(20, "--limit", min=1, max=500),
+    state: str | None = typer.Option(
+        None, "--state", help="list only jobs in this state: queued, running, assembling, done, failed or cancelled"
+    ),
+    limit: int = typer.Option(20, "--limit", min=1, max=500, help="list at most this many jobs, newest first"),
     as_json: bool = typer.Option(False, "--json", help="print the API's JSON"),
 ):
     """A job's state, counts and failing tiles, or a table of recent jobs."""
@@ -546,7 +580,10 @@ def fetch(
             return
         written = fetch_frames(client, job, output, frame, preview)
         total = sum(size for _, size in written)
-        console.print(f"wrote {len(written)} frame(s): {written[0][0]} .. {written[-1][0]} ({total} bytes)", highlight=False)
+        if len(written) == 1:  # (it said "wrote 1 frame(s): f12.exr .. f12.exr")
+            console.print(f"wrote {written[0][0]} ({total} bytes)", highlight=False)
+        else:
+            console.print(f"wrote {len(written)} frame(s): {written[0][0]} .. {written[-1][0]} ({total} bytes)", highlight=False)
 
 
 @app.command()
@@ -590,7 +627,10 @@ def logs(
     """The job's log (workers' failures and takeovers), or with --tile N what the worker logged on each failed attempt of tile N."""
     with _client(_settings(ctx)) as client:
         if tile is None:
-            for line in client.job(job, tiles=False).get("log") or []:
+            lines = client.job(job, tiles=False).get("log") or []
+            if not lines:  # (it printed nothing at all: a wrong command, or no log?)
+                console.print(f"job {job} has no log: no worker failed or lost one of its tasks", markup=False, highlight=False)
+            for line in lines:
                 out.print(line, markup=False, highlight=False)
             return
         attempts = client.tile_log(job, tile)["attempts"]
@@ -616,8 +656,16 @@ def refine(
     if not re.fullmatch(r"\+?[0-9]+", text):  # (str.isdigit took "++4" and "²", and int() then raised)
         console.print(f"[red]--spp: must be +N (samples to add) or N (the new spp), not {spp!r}[/]", highlight=False)
         raise typer.Exit(2)
+    if text.startswith("+") and int(text) < 1:
+        console.print(f"--spp {spp}: add at least 1 sample per pixel", style="red", markup=False, highlight=False)
+        raise typer.Exit(2)
     with _client(_settings(ctx)) as client:
         add = int(text) if text.startswith("+") else int(text) - int(client.job(job, tiles=False)["spp"])
+        if add < 1:  # (the farm's 422 named body.add_spp, which the user never typed)
+            has = int(text) - add
+            said = f"--spp {spp}: job {job} has {has} samples per pixel already; refine to more, or add some with +N"
+            console.print(said, style="red", markup=False, highlight=False)
+            raise typer.Exit(2)
         done = client.refine(job, add)
         out.print(f"{job} {done['state']}: samples {done['first_sample']} to {done['spp']} per pixel")
 
@@ -654,7 +702,7 @@ app.add_typer(workers_app, name="workers")
 
 @workers_app.callback(invoke_without_command=True)
 @_fail_on_errors
-def workers(ctx: typer.Context, as_json: bool = typer.Option(False, "--json")):
+def workers(ctx: typer.Context, as_json: bool = typer.Option(False, "--json", help="print the API's JSON")):
     """The farm's workers (live ones first) and what they are doing; see the commands for operating them."""
     if ctx.invoked_subcommand is not None:
         return
@@ -1062,7 +1110,7 @@ def _render_on_farm(
 @_fail_on_errors
 def render(
     ctx: typer.Context,
-    scene: Path = typer.Argument(..., help="scene JSON"),
+    scene: Path = typer.Argument(..., help="a clfarm scene JSON, or a .gltf/.glb/.xml/.obj to import first"),
     output: Path = typer.Option(..., "-o", "--output", help="the EXR to write"),
     spp: int | None = typer.Option(None, "--spp", min=1, metavar="N", help="override the samples per pixel (>= 1)"),
     preview: Path | None = typer.Option(None, "--preview", help="also write a PNG preview"),
@@ -1078,6 +1126,7 @@ def render(
 ):
     """Render a scene to an EXR (a .gltf/.glb/.xml/.obj is imported first): through the configured farm, or a temporary local one."""
     settings = _settings(ctx)
+    _refuse_import_options(ctx, scene)
     if scene.suffix.lower() == ".json" and not (resolution or camera or integrator or defines):
         # a clfarm scene without import options: the importers (glTF, Mitsuba; ~a third of
         # the CLI's start-up imports) have nothing to do, so they are not imported

@@ -5,6 +5,7 @@ exit 2 (or 3: no farm there) naming what is wrong, never a traceback, and never 
 from __future__ import annotations
 
 import http.server
+import json
 import os
 import threading
 
@@ -100,3 +101,83 @@ def test_serve_on_a_storage_path_that_cannot_be_a_directory_is_exit_2_naming_it(
     assert r.exit_code == 2, said(r)
     assert "CLFARM_DATA / --data" in said(r) and "cannot be the storage directory" in said(r), said(r)
     assert "Not a directory" in said(r), said(r)
+
+
+@pytest.mark.parametrize("command", ["import", "render", "submit"])
+def test_an_import_integrator_other_than_path_or_photon_is_exit_2_naming_the_option(tmp_path, command):
+    """`clfarm render scene.xml --integrator bdpt` went on to the scene's validation and said
+    `integrator.rr_depth: is not a known field`, naming neither the option nor what it takes."""
+    from gltf_builder import quad_builder
+
+    scene = tmp_path / "quad.gltf"
+    scene.write_text(json.dumps(quad_builder().doc([])))
+    extra = {"import": ["-o", tmp_path / "out.json"], "render": ["-o", tmp_path / "out.exr", "--in-process"], "submit": []}[command]
+    r = clfarm_in_process(command, scene, *extra, "--integrator", "bdpt", env={"CLFARM_URL": "http://127.0.0.1:9"})
+    assert r.exit_code == 2, said(r)
+    assert "--integrator: 'bdpt' is not one of path, photon" in said(r), said(r)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["quad.gltf"]
+
+
+def test_logs_of_a_job_without_log_lines_says_so(api_farm):
+    """`clfarm logs JOB` of a job nothing had failed in printed nothing at all, as `clfarm logs JOB
+    --tile N` says `tile N of job J has not failed`; stdout stays the log's lines (none)."""
+    jid = api_farm.client.submit(tiny_scene(name="quiet"))["id"]
+    r = clfarm_in_process("logs", jid, env={"CLFARM_URL": api_farm.url})
+    assert r.exit_code == 0 and r.stdout == "", said(r)
+    assert f"job {jid} has no log: no worker failed or lost one of its tasks" in " ".join(r.stderr.split()), said(r)
+    api_farm.client.delete(jid)
+
+
+@pytest.mark.parametrize("command", ["render", "submit"])
+@pytest.mark.parametrize(
+    "options, named",
+    [
+        (["--resolution", "64x64"], "--resolution"),
+        (["--camera", "main", "-D", "spp=4"], "--camera, -D"),
+        (["--integrator", "photon"], "--integrator"),
+        (["--fps", "30"], "--fps"),
+    ],
+)
+def test_import_options_with_a_clfarm_scene_json_are_exit_2_naming_them(tmp_path, command, options, named):
+    """`clfarm render mesh.json --resolution 64x64` rendered the scene's own 320x240: the import
+    options were ignored without a word for a clfarm scene JSON."""
+    scene = tmp_path / "tiny.json"
+    scene.write_text(json.dumps(tiny_scene(name="json")))
+    extra = ["-o", tmp_path / "out.exr", "--in-process"] if command == "render" else []
+    r = clfarm_in_process(command, scene, *extra, *options, env={"CLFARM_URL": "http://127.0.0.1:9"})
+    assert r.exit_code == 2, said(r)
+    assert f"{named}: only for a file that is imported (.gltf, .glb, .xml, .obj); {scene} is a clfarm scene" in said(r), said(r)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tiny.json"]
+
+
+@pytest.mark.parametrize("where", ["a-folder", "under-a-file"])
+def test_import_to_an_output_it_cannot_write_is_exit_2_naming_it(tmp_path, where):
+    """`clfarm import x.gltf -o FOLDER` was an IsADirectoryError traceback (exit 1) after the import;
+    under a file it said `[Errno 20] ...` without naming -o."""
+    from gltf_builder import quad_builder
+
+    scene = tmp_path / "quad.gltf"
+    scene.write_text(json.dumps(quad_builder().doc([])))
+    (tmp_path / "a-file").write_text("a file, not a folder")
+    target = {"a-folder": tmp_path, "under-a-file": tmp_path / "a-file" / "scene.json"}[where]
+    r = clfarm_in_process("import", scene, "-o", target)
+    assert r.exit_code == 2, said(r)
+    assert said(r).startswith(f"-o {target}: cannot be written"), said(r)
+
+
+def test_a_refusal_whose_detail_holds_its_error_prints_it_once(capsys):
+    """`clfarm refine` of a photon job printed `job J: integrator.type: photon mapping cannot be refined ...`
+    and then the same reason again as its error line; errors the detail does not hold are still listed."""
+    import typer
+
+    from service.cli import _exit_on_farm_error
+    from service.client import FarmError
+
+    reason = "integrator.type: photon mapping cannot be refined"
+    with pytest.raises(typer.Exit) as refused:
+        _exit_on_farm_error(FarmError(409, f"job abc: {reason}", [reason]))
+    assert refused.value.exit_code == 2
+    assert capsys.readouterr().err.count(reason) == 1
+    with pytest.raises(typer.Exit):
+        _exit_on_farm_error(FarmError(422, "the request is invalid", ["body.add_spp: Input should be greater than or equal to 1"]))
+    assert "  body.add_spp: Input should be greater than or equal to 1" in capsys.readouterr().err
