@@ -94,29 +94,23 @@ def upload(http, data: bytes) -> str:
 # -- 1. an image is read by the reader of its declared format only ------------------------------------------
 
 
-@pytest.mark.parametrize(
-    "suffix, declared",
-    [
-        (".tga", "png"),
-        (".bmp", "png"),
-        (".hdr", "png"),
-        (".pnm", "png"),
-        (".dpx", "jpg"),
-        (".exr", "png"),
-        (".png", "exr"),
-        (".hdr", "exr"),
-    ],
-)
-def test_an_image_is_read_only_by_the_reader_of_its_declared_format(suffix, declared):
-    data = oiio_bytes(suffix, half=suffix == ".exr")
+@pytest.mark.parametrize("suffix, declared", [(".tga", "png"), (".bmp", "png"), (".pnm", "png"), (".dpx", "jpg"), (".tga", "exr")])
+def test_an_image_of_a_format_textures_may_not_be_is_refused_before_its_reader_parses_it(suffix, declared):
+    data = oiio_bytes(suffix)
     texels, why = texture_problem(data, declared, 1 << 20)
     assert why is not None and f"is not {declared.upper()}" in why, why
     with pytest.raises(TextureFileError, match=f"is not {declared.upper()}"):
         load_texture(data, declared)
-    real = {".tga": None, ".bmp": None, ".pnm": None, ".dpx": None, ".hdr": "hdr", ".exr": "exr", ".png": "png"}[suffix]
-    if real is not None:  # the same bytes, declared as what they are, still read
-        assert texture_problem(data, real, 1 << 20) == (64, None)
-        assert load_texture(data, real).shape == (8, 8, 3)
+
+
+@pytest.mark.parametrize("suffix, declared", [(".exr", "png"), (".png", "exr"), (".hdr", "png"), (".hdr", "exr"), (".png", "jpg")])
+def test_a_texture_format_named_wrongly_is_read_by_its_content(suffix, declared):
+    # (exporters write a JPEG named .png): the pixels are the same as when the format is named rightly
+    data = oiio_bytes(suffix, half=suffix == ".exr")
+    real = {".hdr": "hdr", ".exr": "exr", ".png": "png"}[suffix]
+    assert texture_problem(data, declared, 1 << 20) == (64, None)
+    assert np.array_equal(load_texture(data, declared), load_texture(data, real))
+    assert load_texture(data, real).shape == (8, 8, 3)
 
 
 def test_an_image_of_another_format_is_a_422_naming_the_asset(http):

@@ -31,24 +31,32 @@ class TextureFileError(ValueError):
 _READERS = {"png": "png", "jpg": "jpeg", "jpeg": "jpeg", "tif": "tiff", "tiff": "tiff", "exr": "openexr", "hdr": "hdr"}
 """OpenImageIO's reader for each format a scene may name. OpenImageIO opens a file with whichever of its
 ~25 readers accepts it (a stored asset has no suffix; a wrong suffix falls through to the others), so
-without this check a file declared ``png`` reached the PSD, IFF, DDS, RLA, FITS... parsers in the API."""
+without this check a file declared ``png`` reached the PSD, IFF, DDS, RLA, FITS... parsers in the API.
+Only these readers may open a texture."""
+
+_ALLOWED = ("png", "jpeg", "tiff", "openexr", "hdr")
 
 
 def _open(path: str, format: str):
-    """The image opened by the reader of its declared format only: a file that reader does not
-    recognise (its magic number) is refused before any reader parses its header."""
+    """The image opened by one of the texture formats' readers only (`_READERS`): the declared format's first,
+    then the others by their magic numbers, since exporters do write a JPEG named ``.png`` (its colour
+    handling follows the decoded pixel type, not the name). A file none of them recognises is refused
+    before any other reader parses its header."""
     import OpenImageIO as oiio
 
-    name = _READERS.get(format.lower())
-    reader = oiio.ImageInput.create(name) if name else None
-    if reader is None or not reader.valid_file(path):
-        raise TextureFileError(f"not a readable image: the file is not {format.upper()} (its content is not what the format says)")
+    declared = _READERS.get(format.lower())
+    order = ([declared] if declared else []) + [r for r in _ALLOWED if r != declared]
+    if not any((reader := oiio.ImageInput.create(name)) is not None and reader.valid_file(path) for name in order):
+        raise TextureFileError(
+            f"not a readable image: the file is not {format.upper()} (nor PNG, JPEG, TIFF, OpenEXR or HDR: its content is another format)"
+        )
     inp = oiio.ImageInput.open(path)
     if inp is None:
         raise TextureFileError(f"not a readable image: {oiio.geterror().strip() or 'unknown format'}")
-    if inp.format_name() != name:  # another reader took a file the declared one rejected on open
+    if inp.format_name() not in _ALLOWED:  # another reader took a file the texture readers rejected on open
+        name = inp.format_name()
         inp.close()
-        raise TextureFileError(f"not a readable image: the file is not {format.upper()} (OpenImageIO reads it as {inp.format_name()})")
+        raise TextureFileError(f"not a readable image: the file is not {format.upper()} (OpenImageIO reads it as {name})")
     return inp
 
 
