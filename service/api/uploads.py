@@ -14,8 +14,11 @@ string, since JSON and JavaScript numbers hold 53 bits.
 from __future__ import annotations
 
 import hmac
+import json
+from typing import TypeVar
 
 from fastapi import Query, Request
+from pydantic import BaseModel, ValidationError
 
 from ..jobs import TileState
 from .deps import ApiError
@@ -32,6 +35,25 @@ async def read_body(request: Request, limit: int, what: str, why: str) -> bytes:
         if len(body) > limit:
             raise ApiError(413, f"{what} exceeds the limit of {limit} bytes{why}")
     return bytes(body)
+
+
+M = TypeVar("M", bound=BaseModel)
+
+
+def json_body(body: bytes, model: type[M]) -> M:
+    """A small JSON request body (`read_body`'s) as ``model``, or 422 naming each wrong field (``body.add_spp: ...``),
+    whatever the request's Content-Type said (``curl -d`` sends a form's)."""
+    try:
+        data = json.loads(body or b"null")
+    except (ValueError, UnicodeDecodeError) as e:  # (an integer past Python's 4300 digits is a ValueError too)
+        raise ApiError(422, "the request is invalid", [f"body: not valid JSON: {e}"]) from None
+    if not isinstance(data, dict):
+        raise ApiError(422, "the request is invalid", ["body: must be a JSON object"])
+    try:
+        return model.model_validate(data)
+    except ValidationError as e:
+        errors = [f"{'.'.join(['body', *map(str, err['loc'])])}: {err['msg']}" for err in e.errors()]
+        raise ApiError(422, "the request is invalid", errors) from None
 
 
 FENCE_PATTERN = "^[0-9a-f]{1,16}$"

@@ -33,7 +33,7 @@ from ..deps import (
     require_reader,
 )
 from ..tile_page_replies import TILES_PAGE_MAX, add_tile_page
-from ..uploads import read_body
+from ..uploads import json_body, read_body
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(require_client)])
 # What a worker reads to render (the scene) takes either token.
@@ -266,18 +266,4 @@ async def patch_job(request: Request, job_id: str = JobPath, farm: Farm = Depend
 
 def _job_patch(body: bytes) -> JobPatch:
     """The PATCH body as a `JobPatch`, or 422 naming each wrong field (``body.priority: ...``)."""
-    import json
-
-    from pydantic import ValidationError
-
-    try:
-        data = json.loads(body or b"null")
-    except (ValueError, UnicodeDecodeError):
-        raise ApiError(422, "the request is invalid", ["body: must be a JSON object"]) from None
-    if not isinstance(data, dict):
-        raise ApiError(422, "the request is invalid", ["body: must be a JSON object"])
-    try:
-        return JobPatch.model_validate(data)
-    except ValidationError as e:
-        errors = [f"{'.'.join(['body', *map(str, err['loc'])])}: {err['msg']}" for err in e.errors()]
-        raise ApiError(422, "the request is invalid", errors) from None
+    return json_body(body, JobPatch)

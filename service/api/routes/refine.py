@@ -8,16 +8,14 @@ not done, or its integrator cannot refine (photon mapping, adaptive sampling).
 
 from __future__ import annotations
 
-import json
-
 from fastapi import APIRouter, Depends, Request
-from pydantic import BaseModel, ConfigDict, Field, StrictInt, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, StrictInt
 
 from ... import refine
 from ...jobs import Job
 from ...users import User
 from ..deps import ApiError, Farm, check_job_owner, current_user, error_responses, get_farm, require_client
-from ..uploads import read_body
+from ..uploads import json_body, read_body
 from .jobs import JobPath, _job_or_404
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(require_client)])
@@ -58,23 +56,8 @@ async def refine_job(request: Request, job_id: str = JobPath, farm: Farm = Depen
     from starlette.concurrency import run_in_threadpool
 
     job = await run_in_threadpool(_owned_job, farm, user, job_id)  # (looked up first: another user's job is a 404 whatever the body)
-    req = _refine_request(await read_body(request, REFINE_BODY_BYTES, "body", ""))
+    req = json_body(await read_body(request, REFINE_BODY_BYTES, "body", ""), RefineRequest)
     return await run_in_threadpool(_refine, farm, job, req.add_spp)
-
-
-def _refine_request(body: bytes) -> RefineRequest:
-    """The body as a `RefineRequest`, or 422 naming each wrong field (``body.add_spp: ...``)."""
-    try:
-        data = json.loads(body or b"null")
-    except (ValueError, UnicodeDecodeError) as e:  # (an integer past Python's 4300 digits is a ValueError too)
-        raise ApiError(422, "the request is invalid", [f"body: not valid JSON: {e}"]) from None
-    if not isinstance(data, dict):
-        raise ApiError(422, "the request is invalid", ["body: must be a JSON object"])
-    try:
-        return RefineRequest.model_validate(data)
-    except ValidationError as e:
-        errors = [f"{'.'.join(['body', *map(str, err['loc'])])}: {err['msg']}" for err in e.errors()]
-        raise ApiError(422, "the request is invalid", errors) from None
 
 
 def _owned_job(farm: Farm, user: User, job_id: str) -> Job:
