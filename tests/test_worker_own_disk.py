@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import errno
 import hashlib
+import io
 import os
 import subprocess
 import sys
@@ -14,6 +15,7 @@ from pathlib import Path
 from farm_fixtures import farm_factory, tiny_scene  # noqa: F401
 
 from worker.loop import _own_disk
+from worker.pocl_cache_check import bitcode_is_whole, elf_is_whole
 
 REPO = Path(__file__).resolve().parents[1]
 FLOOR_OBJ = "v -3 0 -3\nv 3 0 -3\nv 3 0 3\nv -3 0 3\nf 1 3 2\nf 1 4 3\n"
@@ -84,3 +86,46 @@ def test_what_counts_as_the_workers_own_disk(tmp_path):
     assert _own_disk(OSError(errno.EROFS, "Read-only file system")) and _own_disk(OSError(errno.EFBIG, "File too large"))
     assert not _own_disk(ConnectionRefusedError(errno.ECONNREFUSED, "Connection refused"))
     assert not _own_disk(ValueError("a bad scene"))
+
+
+def _build_in(cache: Path) -> subprocess.CompletedProcess:
+    env = {**os.environ, "POCL_CACHE_DIR": str(cache)}
+    return subprocess.run([sys.executable, "-c", BUILD % str(cache)], env=env, capture_output=True, text=True, timeout=120)
+
+
+def _elf_check(data: bytes) -> bool:
+    return elf_is_whole(data, len(data))
+
+
+def _bitcode_check(data: bytes) -> bool:
+    return bitcode_is_whole(io.BytesIO(data), len(data))
+
+
+def test_a_pocl_cache_file_cut_short_is_deleted_and_built_again(tmp_path):
+    """PoCL takes the files of its cache at their word: a kernel's .so cut short (a full disk, a partial
+    copy) made it abort the process at its dlopen, a program.bc cut short failed every kernel
+    (INVALID_KERNEL_NAME), on every start again. Now such a file is deleted at the start, with a
+    warning naming it, and PoCL builds it again: the kernel's values are the closed form's."""
+    expected = [0.5 * i + 0.25 for i in range(8)]
+    first = _build_in(tmp_path / "pocl")
+    assert first.returncode == 0, first.stderr
+    assert [float(v) for v in first.stdout.split()[1:]] == expected
+    files = [p for p in (tmp_path / "pocl").rglob("*") if p.name == "program.bc" or p.suffix == ".so"]
+    assert {p.suffix for p in files} == {".bc", ".so"}, files
+    for path in files:  # the check itself, on PoCL's own files: whole ones kept, every cut found
+        whole = path.read_bytes()
+        check = _elf_check if path.suffix == ".so" else _bitcode_check
+        assert check(whole), path
+        for size in sorted({1, 4, 20, 100, len(whole) // 3, len(whole) // 2, len(whole) - 16, len(whole) - 4, len(whole) - 1}):
+            assert not check(whole[:size]), (path.name, size, len(whole))
+    for cut in files:
+        for other in (tmp_path / "pocl").rglob("*"):
+            if other.is_file() and other != cut:
+                other.unlink()  # (only `cut` is left of the first build, so it is the one PoCL reads)
+        whole = cut.read_bytes()
+        cut.write_bytes(whole[: len(whole) // 2])
+        again = _build_in(tmp_path / "pocl")
+        assert again.returncode == 0, (cut.name, again.returncode, again.stderr[-2000:])
+        assert [float(v) for v in again.stdout.split()[1:]] == expected
+        assert f"PoCL's cache file {cut} was cut short" in again.stderr
+        assert len(cut.read_bytes()) == len(whole)  # built and stored again

@@ -8,7 +8,9 @@ pyopencl is imported. Programs are built once per process and source text
 PoCL finds no device at all when its cache folder cannot be made or written
 ("no devices found": it writes each build there): a worker whose cache folder is on a
 full or read-only disk, or is a file, uses a fresh temporary folder instead, with one
-warning, and renders (every program is built from source in that process).
+warning, and renders (every program is built from source in that process). A cache file
+cut short, which PoCL would take at its word (and abort the process at), is deleted first
+(worker/pocl_cache_check.py).
 """
 
 from __future__ import annotations
@@ -22,7 +24,11 @@ from typing import TYPE_CHECKING
 
 from service.settings import Settings, get_settings
 
+from .pocl_cache_check import remove_truncated_files
+
 log = logging.getLogger("clfarm.worker.device")
+# the PoCL cache folders this process has checked for truncated files
+_checked_caches: set[str] = set()
 
 
 def _prepare_environment(settings: Settings) -> None:
@@ -37,6 +43,10 @@ def _prepare_environment(settings: Settings) -> None:
         fallback = tempfile.mkdtemp(prefix="clfarm-pocl-")
         log.warning("PoCL's cache folder %s cannot be used (%s); programs are built in %s, not kept", cache, e, fallback)
         os.environ["POCL_CACHE_DIR"] = fallback
+        return
+    if cache not in _checked_caches:  # (once a process: `import_opencl` runs before each `open_device`)
+        _checked_caches.add(cache)
+        remove_truncated_files(cache)
 
 
 if TYPE_CHECKING:
