@@ -32,6 +32,70 @@ def _write_error(path: Path, reason: str) -> OSError:
     return OSError(f"cannot write {path}: {reason or 'OpenImageIO gave no reason'}{free}")
 
 
+# the last chunk of every PNG file (length 0, "IEND", its CRC)
+_PNG_END = b"\0\0\0\0IEND\xaeB`\x82"
+
+
+def _closed(out, tmp: Path, ok: bool, path: Path) -> None:
+    """``out.close()``, and `_write_error` unless the writes (``ok``), the close and the file are whole.
+
+    OpenImageIO's writers do not all report a write that fails at the end, where the last buffered
+    bytes go out with the close (a full disk, a file-size limit): the PNG and OpenEXR writers return
+    True from write_image and close() and set no error. Such a file cut short was renamed into place: a
+    done job's image.exr or preview.png, or a tile's result, broken for good. So the farm's formats are
+    checked: a PNG must end with its IEND chunk, an EXR's last chunk of each part must read
+    (`_exr_is_whole`). (A TIFF cut at its end is not caught: its writer's error text after the close
+    is set after a whole write too, "failed TIFFWriteCustomDirectory() of the Exif data".)"""
+    import OpenImageIO as oiio
+
+    reason = out.geterror()  # (close() clears it: read first)
+    closed = out.close()
+    if not (ok and closed):
+        why = (reason or out.geterror() or oiio.geterror()).strip()
+        raise _write_error(path, why.splitlines()[0] if why else "")
+    suffix = tmp.suffix.lower()
+    if suffix == ".png" and not _ends_with(tmp, _PNG_END):
+        raise _write_error(path, "the PNG was cut short (no IEND chunk at its end)")
+    if suffix == ".exr" and (missing := _exr_is_whole(tmp)) is not None:
+        raise _write_error(path, f"the EXR was cut short ({missing})")
+
+
+def _ends_with(file: Path, end: bytes) -> bool:
+    try:
+        with open(file, "rb") as f:
+            f.seek(-len(end), os.SEEK_END)
+            return f.read() == end
+    except OSError:
+        return False
+
+
+def _exr_is_whole(file: Path) -> str | None:
+    """None where the last chunk of each part of an EXR file reads (OpenEXR writes the chunks in order,
+    so a file cut short at its end has lost those), else OpenEXR's error. One chunk a part is read."""
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(str(file))
+    if inp is None:
+        return oiio.geterror() or "it does not open"
+    try:
+        part = 0
+        while True:
+            spec = inp.spec()
+            if spec.tile_width:
+                x = spec.x + (spec.width - 1) // spec.tile_width * spec.tile_width
+                y = spec.y + (spec.height - 1) // spec.tile_height * spec.tile_height
+                last = inp.read_tile(part, 0, x, y, spec.z, 0, spec.nchannels, oiio.UNKNOWN)
+            else:
+                last = inp.read_scanlines(part, 0, spec.y + spec.height - 1, spec.y + spec.height, spec.z, 0, spec.nchannels, oiio.UNKNOWN)
+            if last is None:
+                return inp.geterror() or "its last chunk does not read"
+            part += 1
+            if not inp.seek_subimage(part, 0):
+                return None
+    finally:
+        inp.close()
+
+
 def write_image(path: str | os.PathLike, spec, pixels: np.ndarray) -> None:
     """Write `pixels` with the OpenImageIO ImageSpec `spec`, atomically."""
     import OpenImageIO as oiio
@@ -42,10 +106,7 @@ def write_image(path: str | os.PathLike, spec, pixels: np.ndarray) -> None:
         if out is None or not out.open(str(tmp), spec):
             raise _write_error(path, (out.geterror() if out is not None else "") or oiio.geterror())
         ok = out.write_image(pixels)
-        reason = out.geterror()  # (close() clears it: read first)
-        out.close()
-        if not ok:
-            raise _write_error(path, reason or oiio.geterror())
+        _closed(out, tmp, ok, path)
 
 
 def write_image_bands(path: str | os.PathLike, spec, bands: Iterable[tuple[int, np.ndarray]]) -> None:
@@ -61,10 +122,7 @@ def write_image_bands(path: str | os.PathLike, spec, bands: Iterable[tuple[int, 
         ok = True
         for y, pixels in bands:
             ok = ok and out.write_scanlines(spec.y + y, spec.y + y + pixels.shape[0], spec.z, pixels)
-        reason = out.geterror()  # (close() clears it: read first)
-        out.close()
-        if not ok:
-            raise _write_error(path, reason or oiio.geterror())
+        _closed(out, tmp, ok, path)
 
 
 def write_images(path: str | os.PathLike, parts: list[tuple[Any, np.ndarray]]) -> None:
@@ -81,10 +139,7 @@ def write_images(path: str | os.PathLike, parts: list[tuple[Any, np.ndarray]]) -
             if k > 0:
                 ok = ok and out.open(str(tmp), spec, "AppendSubimage")
             ok = ok and out.write_image(pixels)
-        reason = out.geterror()  # (close() clears it: read first)
-        out.close()
-        if not ok:
-            raise _write_error(path, reason or oiio.geterror())
+        _closed(out, tmp, ok, path)
 
 
 def image_bytes(write: Callable[[str], None], suffix: str) -> bytes:
