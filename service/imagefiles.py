@@ -84,7 +84,8 @@ def _exr_is_whole(file: Path) -> str | None:
             if spec.tile_width:
                 x = spec.x + (spec.width - 1) // spec.tile_width * spec.tile_width
                 y = spec.y + (spec.height - 1) // spec.tile_height * spec.tile_height
-                last = inp.read_tile(part, 0, x, y, spec.z, 0, spec.nchannels, oiio.UNKNOWN)
+                x_end, y_end = min(x + spec.tile_width, spec.x + spec.width), min(y + spec.tile_height, spec.y + spec.height)
+                last = inp.read_tiles(part, 0, x, x_end, y, y_end, spec.z, spec.z + 1, 0, spec.nchannels, oiio.UNKNOWN)
             else:
                 last = inp.read_scanlines(part, 0, spec.y + spec.height - 1, spec.y + spec.height, spec.z, 0, spec.nchannels, oiio.UNKNOWN)
             if last is None:
