@@ -309,14 +309,26 @@ def test_a_sequence_survives_an_api_restart_and_a_redis_restart(farm_factory, tm
             assert time.monotonic() < deadline, farm.client.job(jid, tiles=False)
             time.sleep(0.05)
 
+    worker = farm.workers[0]
     wait_frames(1)
     farm.stop_api()
     time.sleep(1.0)  # the worker renders on; its upload retries with backoff
-    farm.start_api()
+    # The worker is held while the API starts (seconds on a loaded machine, where it rendered the whole
+    # sequence ahead and the restarts no longer landed mid-sequence): its leases may lapse meanwhile, and it
+    # takes its tiles back (one worker) after SIGCONT.
+    os.kill(worker.pid, signal.SIGSTOP)
+    try:
+        farm.start_api()
+    finally:
+        os.kill(worker.pid, signal.SIGCONT)
     wait_frames(3)
-    assert farm.client.job(jid, tiles=False)["state"] == "running", "the restarts must land mid-sequence"
-    farm.redis.stop()  # SHUTDOWN: the AOF is flushed
-    time.sleep(0.5)
+    os.kill(worker.pid, signal.SIGSTOP)  # (held while the state is read: the sequence cannot run to its end meanwhile)
+    try:
+        assert farm.client.job(jid, tiles=False)["state"] == "running", "the restarts must land mid-sequence"
+        farm.redis.stop()  # SHUTDOWN: the AOF is flushed
+    finally:
+        os.kill(worker.pid, signal.SIGCONT)
+    time.sleep(0.5)  # the worker runs on with Redis down
     farm.redis.start()
     job = farm.wait_job(jid, timeout=90)
     assert job["state"] == "done" and job["frames_done"] == 10, job
