@@ -6,7 +6,11 @@ every channel and attribute of the input plus ``denoised.R/G/B``; R G B A are
 copied as they are. ``-o`` may name the input itself (the write is atomic).
 `service.cli` registers the command; this module imports nothing of the CLI.
 
-Exit codes: 0 written; 2 the input is not a clfarm frame (or not readable), ``-o`` cannot be
+The input must be OpenEXR: R G B are taken as linear HDR radiance, which a PNG or JPEG (8-bit
+display-referred sRGB) is not, so one is refused (exit 2, naming it) rather than denoised as if it
+were radiance. Denoise an 8-bit picture with a denoiser's LDR mode instead (OIDN's ``hdr=False``).
+
+Exit codes: 0 written; 2 the input is not an OpenEXR clfarm frame (or not readable), ``-o`` cannot be
 written (checked before the denoiser runs), or pyoidn is not installed (the message says how
 to install it).
 """
@@ -23,7 +27,9 @@ console = Console(stderr=True)
 
 
 def denoise(
-    source: Path = typer.Argument(..., help="a clfarm frame EXR (R G B and, ideally, the albedo and N AOVs)"),
+    source: Path = typer.Argument(
+        ..., help="a clfarm frame EXR (linear R G B and, ideally, the albedo and N AOVs); a PNG or JPEG is refused (sRGB, not radiance)"
+    ),
     output: Path = typer.Option(..., "-o", "--output", help="the EXR to write (may be the input)"),
 ):
     """Denoise a frame EXR with Intel Open Image Denoise into extra channels denoised.R/G/B."""

@@ -136,6 +136,27 @@ def test_clfarm_denoise_refuses_a_file_that_is_not_a_frame(tmp_path):
     assert run.returncode == 2 and "scene.json" in run.stderr, run.stderr
 
 
+@pytest.mark.parametrize("suffix", [".png", ".jpg"])
+def test_clfarm_denoise_refuses_an_8_bit_picture_naming_it(tmp_path, suffix):
+    """`clfarm denoise x.png` denoised the 8-bit sRGB values as if they were linear HDR radiance (exit 0,
+    a layer of the wrong picture); now exit 2 naming the file and why, before the denoiser runs."""
+    import OpenImageIO as oiio
+
+    from tests.inprocess_cli import clfarm_in_process
+
+    picture = tmp_path / f"photo{suffix}"
+    spec = oiio.ImageSpec(8, 8, 3, oiio.UINT8)
+    out = oiio.ImageOutput.create(str(picture))
+    assert out.open(str(picture), spec) and out.write_image(np.full((8, 8, 3), 200, np.uint8))
+    out.close()
+    assert oiio.ImageInput.open(str(picture)) is not None, "OpenImageIO reads it: only the refusal stops it"
+    r = clfarm_in_process("denoise", str(picture), "-o", str(tmp_path / "out.exr"))
+    said = " ".join(r.output.split())
+    assert r.exit_code == 2, said
+    assert said.startswith(f"{picture}: not an OpenEXR file") and "sRGB" in said, said
+    assert not (tmp_path / "out.exr").exists()
+
+
 def test_a_farm_without_the_denoiser_refuses_film_denoise_naming_it(tmp_path, monkeypatch):
     monkeypatch.setattr(denoise, "available", lambda: False)
     submission = Submission(Settings(data=tmp_path), queue=None, storage=Storage(tmp_path))  # validation needs no queue

@@ -80,12 +80,23 @@ def denoise_exr(source: str | os.PathLike, target: str | os.PathLike) -> np.ndar
     """Write `target`: the clfarm EXR `source` with ``denoised.R/G/B`` added (replaced if present).
 
     Every other channel, the windows and the metadata are copied as they are;
-    returns the denoised pixels. Raises `ValueError` naming what the file lacks.
+    returns the denoised pixels. Raises `ValueError` naming what the file lacks; a file that is not
+    OpenEXR (a PNG, a JPEG: display-referred sRGB, not radiance) is refused, not converted.
     """
     import OpenImageIO as oiio
 
     from ..imagefiles import write_image
 
+    # Only the OpenEXR reader may open it: OpenImageIO opens whatever it can read, and an 8-bit PNG or
+    # JPEG holds sRGB display values in [0, 1], which the HDR filter took as linear radiance (a denoised
+    # layer of the wrong picture, exit 0). Converting one is not this command's job: it adds a layer to a
+    # frame clfarm rendered, whose R G B are linear radiance and whose AOVs guide the filter.
+    exr = oiio.ImageInput.create("openexr")
+    if exr is None or not exr.valid_file(str(source)):
+        raise ValueError(
+            f"{source}: not an OpenEXR file (clfarm denoise takes a clfarm frame EXR, linear radiance; "
+            "a PNG or JPEG holds display-referred sRGB values, not radiance)"
+        )
     inp = oiio.ImageInput.open(str(source))
     if inp is None:
         raise ValueError(f"{source}: cannot be read as an image: {oiio.geterror()}")
