@@ -10,7 +10,12 @@ The input must be OpenEXR: R G B are taken as linear HDR radiance, which a PNG o
 display-referred sRGB) is not, so one is refused (exit 2, naming it) rather than denoised as if it
 were radiance. Denoise an 8-bit picture with a denoiser's LDR mode instead (OIDN's ``hdr=False``).
 
-Exit codes: 0 written; 2 the input is not an OpenEXR clfarm frame (or not readable), ``-o`` cannot be
+A hostile or damaged EXR is refused with one line naming it, before its pixels are decoded where the
+header shows it: a multi-part or deep EXR, a data window over the film limit ``max_pixels`` (the
+settings' limits), more than 64 channels; a truncated or corrupt file with the decoder's reason.
+Half and float channels are both read.
+
+Exit codes: 0 written; 2 the input is not an OpenEXR clfarm frame (or not readable, or refused as above), ``-o`` cannot be
 written (checked before the denoiser runs), or pyoidn is not installed (the message says how
 to install it).
 """
@@ -27,6 +32,7 @@ console = Console(stderr=True)
 
 
 def denoise(
+    ctx: typer.Context,
     source: Path = typer.Argument(
         ..., help="a clfarm frame EXR (linear R G B and, ideally, the albedo and N AOVs); a PNG or JPEG is refused (sRGB, not radiance)"
     ),
@@ -45,7 +51,8 @@ def denoise(
         console.print(str(e), style="red", markup=False, highlight=False)
         raise typer.Exit(2) from None
     try:
-        denoise_exr(source, output)
+        limits = getattr(ctx.obj, "limits", None)  # the Settings the CLI's callback read (CLFARM_LIMITS)
+        denoise_exr(source, output, **({"max_pixels": limits.max_pixels} if limits is not None else {}))
     except (DenoiserMissing, ValueError) as e:
         console.print(f"[red]{e}[/]", highlight=False)
         raise typer.Exit(2) from None

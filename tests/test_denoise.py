@@ -207,3 +207,143 @@ def test_clfarm_denoise_to_an_output_it_cannot_write_is_exit_2_naming_it(tmp_pat
     assert r.exit_code == 2, said
     assert said.startswith(f"-o {target}"), said
     assert "Traceback" not in said and sorted(p.name for p in tmp_path.iterdir()) == ["a-file", "frame.exr"]
+
+
+def write_test_exr(path, names, px, fmt="float", tiled=False, compression="zip") -> None:
+    import OpenImageIO as oiio
+
+    h, w = px.shape[:2]
+    spec = oiio.ImageSpec(w, h, len(names), getattr(oiio, fmt.upper()))
+    spec.channelnames = tuple(names)
+    spec.attribute("compression", compression)
+    if tiled:
+        spec.tile_width = spec.tile_height = 16
+    out = oiio.ImageOutput.create(str(path))
+    assert out.open(str(path), spec) and out.write_image(px), out.geterror()
+    out.close()
+
+
+def hostile_exr(tmp_path, case: str):
+    """A file `clfarm denoise` must refuse: each a header or a body that is not a flat single-part frame."""
+    import struct
+
+    import OpenImageIO as oiio
+
+    path = tmp_path / f"{case}.exr"
+    rgb = ("R", "G", "B")
+    if case in ("huge-window", "over-max-pixels"):  # a 1x1 uncompressed file whose header claims far more
+        write_test_exr(path, rgb, np.ones((1, 1, 3), np.float32), compression="none")
+        data = bytearray(path.read_bytes())
+        at = data.index(b"dataWindow\0box2i\0") + len(b"dataWindow\0box2i\0") + 4
+        data[at : at + 16] = struct.pack("<4i", 0, 0, 7999 if case == "huge-window" else 8999, 7999)
+        path.write_bytes(bytes(data))
+        assert path.stat().st_size < 1000
+    elif case == "truncated":
+        write_test_exr(path, rgb, np.random.default_rng(1).random((64, 64, 3), np.float32))
+        path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    elif case == "multi-part":
+        specs = []
+        for name in ("a", "b"):
+            spec = oiio.ImageSpec(8, 8, 3, oiio.FLOAT)
+            spec.channelnames = rgb
+            spec.attribute("oiio:subimagename", name)
+            specs.append(spec)
+        out = oiio.ImageOutput.create(str(path))
+        assert out.open(str(path), specs) and out.write_image(np.zeros((8, 8, 3), np.float32))
+        assert out.open(str(path), specs[1], "AppendSubimage") and out.write_image(np.ones((8, 8, 3), np.float32))
+        out.close()
+    elif case == "deep":
+        spec = oiio.ImageSpec(8, 8, 4, oiio.FLOAT)
+        spec.channelnames = ("R", "G", "B", "Z")
+        spec.deep = True
+        deep = oiio.DeepData()
+        deep.init(64, 4, (oiio.FLOAT,) * 4, spec.channelnames)
+        out = oiio.ImageOutput.create(str(path))
+        assert out.open(str(path), spec) and out.write_deep_image(deep)
+        out.close()
+    elif case == "1003-channels":
+        write_test_exr(path, rgb + tuple(f"c{k}" for k in range(1000)), np.zeros((4, 4, 1003), np.float32))
+    elif case == "no-B":
+        write_test_exr(path, ("R", "G"), np.ones((8, 8, 2), np.float32))
+    return path
+
+
+HOSTILE = {
+    "huge-window": "cannot decode the image (truncated or corrupt)",
+    "over-max-pixels": "its data window is 9000x8000 pixels, more than the limit max_pixels=",
+    "truncated": "cannot decode the image (truncated or corrupt)",
+    "multi-part": "a multi-part EXR",
+    "deep": "a deep EXR",
+    "1003-channels": "1003 channels, more than the 64",
+    "no-B": "has no channel B",
+}
+
+
+@pytest.mark.parametrize("case", sorted(HOSTILE))
+def test_clfarm_denoise_refuses_a_hostile_exr_in_one_line(tmp_path, case):
+    """Each was probed on the old reader: the huge window and the truncated file were "cannot reshape array
+    of size 1", the multi-part file lost its second part without a word, the deep one an OSError traceback
+    at the write, 1003 channels were taken. Now exit 2, one line naming the file and why, and a small peak
+    (the header is checked before a pixel is decoded)."""
+    import tracemalloc
+
+    from tests.inprocess_cli import clfarm_in_process
+
+    path = hostile_exr(tmp_path, case)
+    tracemalloc.start()
+    try:
+        r = clfarm_in_process("denoise", str(path), "-o", str(tmp_path / "out.exr"))
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    said = r.output.strip()
+    assert r.exit_code == 2, said
+    assert "Traceback" not in said and len(" ".join(said.split())) == len(said.replace("\n", " ")), said
+    assert " ".join(said.split()).startswith(f"{path}: {HOSTILE[case]}"), said
+    assert peak < 64 << 20, f"{peak / 2**20:.0f} MiB traced (an 8000x8000 RGB window is 732 MiB)"
+    assert not (tmp_path / "out.exr").exists()
+
+
+def clean_denoise(color, albedo=None, normal=None):
+    return denoise.denoise_rgb(np.nan_to_num(color, nan=0.0, posinf=0.0), albedo, normal)
+
+
+@needs_oidn
+@pytest.mark.parametrize("case", ["half", "tiled", "nan-and-inf", "normals-without-albedo"])
+def test_clfarm_denoise_of_an_odd_but_valid_exr_is_the_denoiser_on_its_values(tmp_path, case):
+    """Half channels, a tiled file, NaN/Inf in the colour and the guides, N without albedo (OIDN refuses
+    normals alone: it was a RuntimeError traceback): each denoised as the filter on the file's own values
+    with non-finite ones 0 (the colour's by denoise_rgb, the guides' by OIDN itself), normals used only
+    with an albedo."""
+    from tests.inprocess_cli import clfarm_in_process
+
+    rng = np.random.default_rng(7)
+    color = rng.random((40, 40, 3), np.float32) * 2
+    albedo = rng.random((40, 40, 3), np.float32)
+    normal = np.zeros((40, 40, 3), np.float32)
+    normal[..., 2] = 1
+    names, px = ("R", "G", "B", "albedo.R", "albedo.G", "albedo.B", "N.X", "N.Y", "N.Z"), np.concatenate([color, albedo, normal], -1)
+    fmt = "half" if case == "half" else "float"
+    if case == "nan-and-inf":
+        px[3, 3, 0], px[4, 4, 1], px[5, 5, 3], px[6, 6, 7] = np.nan, np.inf, np.nan, np.inf
+    if case == "normals-without-albedo":
+        names, px = names[:3] + names[6:], np.concatenate([color, normal], -1)
+    source = tmp_path / "in.exr"
+    write_test_exr(source, names, px, fmt=fmt, tiled=case == "tiled")
+    r = clfarm_in_process("denoise", str(source), "-o", str(tmp_path / "out.exr"))
+    assert r.exit_code == 0, r.output
+    ch, attrs = read_exr(tmp_path / "out.exr")
+    stored, _ = read_exr(source)
+    c = rgb(stored).astype(np.float32)
+    if case == "normals-without-albedo":
+        expected = clean_denoise(c)
+    else:
+        a = np.nan_to_num(rgb(stored, ("albedo.R", "albedo.G", "albedo.B")), nan=0.0, posinf=1.0).astype(np.float32)
+        n = np.nan_to_num(rgb(stored, ("N.X", "N.Y", "N.Z")), nan=0.0, posinf=1.0).astype(np.float32)
+        expected = clean_denoise(c, np.clip(a, 0, 1), np.clip(n, -1, 1))
+    got = rgb(ch, DENOISED)
+    assert np.all(np.isfinite(got))
+    np.testing.assert_allclose(got, expected, atol=2e-3 if fmt == "half" else 1e-6, rtol=1e-3 if fmt == "half" else 0)
+    assert attrs["__formats__"]["denoised.R"] == fmt
+    for name in names:  # the raw channels as stored, non-finite values included
+        np.testing.assert_array_equal(ch[name], stored[name], err_msg=name)

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..scene.limits import DEFAULT_LIMITS
 from .assemble import Image
 
 DENOISED_CHANNELS = ("denoised.R", "denoised.G", "denoised.B")
@@ -76,16 +77,15 @@ def denoise_image(image: Image) -> np.ndarray:
     return denoise_rgb(image.rgba[..., :3], image.albedo, image.normal)
 
 
-def denoise_exr(source: str | os.PathLike, target: str | os.PathLike) -> np.ndarray:
-    """Write `target`: the clfarm EXR `source` with ``denoised.R/G/B`` added (replaced if present).
+MAX_CHANNELS = 64
+"""Channels `denoise_exr` takes in one file: a clfarm frame has at most 18 (R G B A, Z, N, albedo, spp and
+the denoised layer); a compositor's extra layers fit, a header claiming thousands does not."""
 
-    Every other channel, the windows and the metadata are copied as they are;
-    returns the denoised pixels. Raises `ValueError` naming what the file lacks; a file that is not
-    OpenEXR (a PNG, a JPEG: display-referred sRGB, not radiance) is refused, not converted.
-    """
+
+def _read_frame(source: str | os.PathLike, max_pixels: int):
+    """(spec, (h, w, channels) float32 pixels) of a single-part scanline or tiled EXR, checked against
+    hostile headers before a pixel is decoded; `ValueError` naming the file and what is wrong (one line)."""
     import OpenImageIO as oiio
-
-    from ..imagefiles import write_image
 
     # Only the OpenEXR reader may open it: OpenImageIO opens whatever it can read, and an 8-bit PNG or
     # JPEG holds sRGB display values in [0, 1], which the HDR filter took as linear radiance (a denoised
@@ -99,12 +99,51 @@ def denoise_exr(source: str | os.PathLike, target: str | os.PathLike) -> np.ndar
         )
     inp = oiio.ImageInput.open(str(source))
     if inp is None:
-        raise ValueError(f"{source}: cannot be read as an image: {oiio.geterror()}")
+        raise ValueError(f"{source}: cannot be read as an image: {_first_line(oiio.geterror())}")
     try:
+        # (a second part was dropped from the output without a word; a deep part read as flat and failed
+        # at the write, an OSError traceback)
+        if inp.seek_subimage(1, 0):
+            raise ValueError(f"{source}: a multi-part EXR (clfarm denoise takes a single-part frame, as clfarm writes)")
+        inp.seek_subimage(0, 0)
         spec = inp.spec()
-        px = np.asarray(inp.read_image(0, 0, 0, spec.nchannels, oiio.FLOAT), np.float32).reshape(spec.height, spec.width, spec.nchannels)
+        if spec.deep:
+            raise ValueError(f"{source}: a deep EXR (clfarm denoise takes a flat frame: one sample per pixel)")
+        w, h, n = int(spec.width), int(spec.height), int(spec.nchannels)
+        if w < 1 or h < 1 or n < 1:
+            raise ValueError(f"{source}: the image has no pixels")
+        if w * h > max_pixels:  # a few bytes of header may claim any data window
+            raise ValueError(f"{source}: its data window is {w}x{h} pixels, more than the limit max_pixels={max_pixels}")
+        if n > MAX_CHANNELS:
+            raise ValueError(f"{source}: {n} channels, more than the {MAX_CHANNELS} a frame EXR may have here")
+        px = inp.read_image(0, 0, 0, n, oiio.FLOAT)
+        if px is None or inp.has_error or np.size(px) != w * h * n:  # (was "cannot reshape array of size 1")
+            raise ValueError(f"{source}: cannot decode the image (truncated or corrupt): {_first_line(inp.geterror())}")
+        px = np.asarray(px, np.float32).reshape(h, w, n)
+        return spec, px
     finally:
         inp.close()
+
+
+def _first_line(message: str) -> str:
+    return (message.strip().splitlines() or ["no reason given"])[0]
+
+
+def denoise_exr(source: str | os.PathLike, target: str | os.PathLike, max_pixels: int = DEFAULT_LIMITS.max_pixels) -> np.ndarray:
+    """Write `target`: the clfarm EXR `source` with ``denoised.R/G/B`` added (replaced if present).
+
+    Every other channel, the windows and the metadata are copied as they are;
+    returns the denoised pixels. Raises `ValueError` naming what the file lacks; a file that is not
+    OpenEXR (a PNG, a JPEG: display-referred sRGB, not radiance) is refused, not converted, and so
+    are a multi-part or deep EXR, a data window over ``max_pixels`` (the film's limit), more than
+    `MAX_CHANNELS` channels, and a truncated or corrupt file (the decoder's reason). Half and float
+    channels are both read; the layer is stored as R is. Non-finite colour values are 0 to the
+    denoiser (R G B keep them as stored; a non-finite guide texel gives OIDN's result for 0 there,
+    tested); normals without an albedo are not used (OIDN takes them only with one).
+    """
+    from ..imagefiles import write_image
+
+    spec, px = _read_frame(source, max_pixels)
     names = list(spec.channelnames)
 
     def channels(wanted: tuple[str, ...], required: bool) -> np.ndarray | None:
@@ -117,10 +156,14 @@ def denoise_exr(source: str | os.PathLike, target: str | os.PathLike) -> np.ndar
 
     color = channels(("R", "G", "B"), required=True)
     assert color is not None
-    denoised = denoise_rgb(color, channels(("albedo.R", "albedo.G", "albedo.B"), False), channels(("N.X", "N.Y", "N.Z"), False))
+    albedo = channels(("albedo.R", "albedo.G", "albedo.B"), False)
+    normal = channels(("N.X", "N.Y", "N.Z"), False) if albedo is not None else None
+    denoised = denoise_rgb(color, albedo, normal)
     keep = [i for i, n in enumerate(names) if n not in DENOISED_CHANNELS]
     out_px = np.concatenate([px[..., keep], denoised], axis=-1)
     formats = [spec.channelformat(i) for i in keep] + [spec.channelformat(names.index("R"))] * 3
+    import OpenImageIO as oiio
+
     out = oiio.ImageSpec(spec)
     out.nchannels = len(keep) + 3
     out.channelnames = tuple(names[i] for i in keep) + DENOISED_CHANNELS
