@@ -205,7 +205,9 @@ def _fail_on_errors(fn):
 _RESOLUTION = typer.Option(None, "--resolution", help="importing: the film's WxH (e.g. 640x480)")
 _CAMERA = typer.Option(None, "--camera", help="importing: the camera (glTF) or sensor id (Mitsuba) to render")
 _INTEGRATOR = typer.Option(None, "--integrator", help="importing: path or photon instead of the file's integrator")
-_DEFINES = typer.Option(None, "-D", metavar="NAME=VALUE", help="importing Mitsuba XML: a parameter name=value (repeatable)")
+_DEFINES = typer.Option(
+    None, "-D", metavar="NAME=VALUE", help="importing Mitsuba XML: a parameter name=value (repeatable; refused where no $name uses it)"
+)
 
 
 def _fps_in_range(value: float) -> float:

@@ -725,3 +725,29 @@ def test_a_checkerboard_on_a_sphere_warns_as_a_bitmap_does(tmp_path):
     assert "checkerboard" in warned("sphere", f'<bsdf type="twosided"><bsdf type="diffuse">{checks}</bsdf>{plastic}</bsdf>')[0]
     assert len(warned("sphere", f'<bsdf type="twosided">{plastic}<bsdf type="diffuse">{checks}</bsdf></bsdf>')) == 1  # the back
     assert warned("rectangle", f'<bsdf type="diffuse">{checks}</bsdf>') == warned("sphere", '<bsdf type="diffuse"/>') == []
+
+
+def test_a_define_the_scene_never_uses_is_refused_naming_it_as_mitsuba_does(tmp_path):
+    """`-D name=value` for a parameter no `$name` of the XML uses was accepted silently (a misspelt -D
+    rendered the file's default without a word); Mitsuba 3's loader refuses it ("Found unused parameters"),
+    a <default> of that name or not, and so does the import now. One used only in an include counts."""
+    from service.importers import ImportRefused
+
+    sensor = '<sensor type="perspective"><sampler type="independent"><integer name="sample_count" value="$spp"/></sampler></sensor>'
+    body = f'<default name="spp" value="4"/><default name="unused_default" value="1"/>{sensor}<shape type="sphere"/>'
+    assert _xml(body, tmp_path, defines={"spp": "8"}).scene["integrator"]["spp"] == 8
+    refused = [({"sp": "8"}, "-D sp=8: s.xml"), ({"unused_default": "2"}, "-D unused_default=2"), ({"spp": "8", "a": "1"}, "-D a=1")]
+    for defines, named in refused:
+        with pytest.raises(ImportRefused) as e:
+            _xml(body, tmp_path, defines=defines)
+        assert str(e.value).startswith(named) and "never uses $" in str(e.value), str(e.value)
+    (tmp_path / "inc.xml").write_text('<scene version="3.0.0"><shape type="sphere"><float name="radius" value="$r"/></shape></scene>')
+    assert _xml('<include filename="inc.xml"/>', tmp_path, defines={"r": "2"}).scene["shapes"][0]["radius"] == 2.0
+    (tmp_path / "s.xml").write_text(f'<scene version="3.0.0">{body}</scene>')
+    run = clfarm("import", str(tmp_path / "s.xml"), "-o", str(tmp_path / "out.json"), "-D", "sp=8")
+    assert run.returncode == 2 and "-D sp=8" in run.stderr and "Traceback" not in run.stderr, run.stderr
+    mi = pytest.importorskip("mitsuba")
+    mi.set_variant("scalar_rgb")
+    with pytest.raises(RuntimeError, match=r"unused parameters"):  # what the import follows (3.9.1)
+        mi.load_file(str(tmp_path / "s.xml"), unused_default="2")
+    mi.load_file(str(tmp_path / "s.xml"), spp="8")

@@ -11,7 +11,9 @@ that every refusal names them: ``scene.xml line 12: <bsdf type="blendbsdf">``.
   file's ``<scene>`` (the name confined to the scene's folder or the uploaded
   files; a cycle, or a depth past `MAX_INCLUDE_DEPTH`, refused);
 * ``<default name=".." value=".."/>`` applied, overridden by ``-D name=value``,
-  and every ``$name`` in an attribute value substituted (an undefined one refused);
+  and every ``$name`` in an attribute value substituted (an undefined one refused; a ``-D`` no
+  ``$name`` of the scene or its includes uses refused too, as Mitsuba 3's loader does: "Found
+  unused parameters", a ``<default>`` of that name or not);
 * at most `MAX_ELEMENTS` elements over all files, nested at most `MAX_NESTING` deep.
 """
 
@@ -90,23 +92,33 @@ def read_scene(data: bytes, file: str, source: Source, defines: dict[str, str], 
         raise ImportRefused(f"{root.label()}: version '{version}' — only Mitsuba 3 scenes (version=\"3.x.x\") are supported")
     values = dict(defines)
     total = [0]
-    root.children = _expand(root.children, source, values, defines, [key or file], total)
+    used: set[str] = set()
+    root.children = _expand(root.children, source, values, defines, [key or file], total, used)
+    # Mitsuba 3.9.1 refuses these (probed: mi.load_file(path, nosuch="3") raises "Found unused parameters:
+    # $nosuch=3"); accepted silently, a misspelt -D rendered the scene's default without a word.
+    unused = [name for name in defines if name not in used]
+    if unused:
+        given, named = ", ".join(f"{n}={defines[n]}" for n in unused), " or ".join(f"${n}" for n in unused)
+        raise ImportRefused(f"-D {given}: {root.file} (includes too) never uses {named}; Mitsuba 3 refuses an unused parameter too")
     return root
 
 
-def _substitute(node: XNode, values: dict[str, str]) -> None:
+def _substitute(node: XNode, values: dict[str, str], used: set[str]) -> None:
     for k, v in node.attrs.items():
         if "$" in v:
 
             def repl(m: re.Match) -> str:
                 if m.group(1) not in values:
                     raise ImportRefused(f'{node.label()}: ${m.group(1)} is not defined (give <default name="{m.group(1)}"> or -D)')
+                used.add(m.group(1))
                 return values[m.group(1)]
 
             node.attrs[k] = PARAMETER.sub(repl, v)
 
 
-def _expand(children: list[XNode], source: Source, values: dict, defines: dict, stack: list[str], total: list[int]) -> list[XNode]:
+def _expand(
+    children: list[XNode], source: Source, values: dict, defines: dict, stack: list[str], total: list[int], used: set[str]
+) -> list[XNode]:
     out: list[XNode] = []
     for child in children:
         total[0] += 1
@@ -119,7 +131,7 @@ def _expand(children: list[XNode], source: Source, values: dict, defines: dict, 
             if name not in defines:  # -D wins over the file's default
                 values[name] = value
             continue
-        _substitute(child, values)
+        _substitute(child, values, used)
         if child.tag == "include":
             uri = child.attrs.get("filename")
             if not uri:
@@ -135,8 +147,8 @@ def _expand(children: list[XNode], source: Source, values: dict, defines: dict, 
             sub = _parse(source.read(uri, where), uri)
             if sub.tag != "scene":
                 raise ImportRefused(f"{sub.label()}: an included file's root element must be <scene>")
-            out.extend(_expand(sub.children, source, values, defines, [*stack, key], total))
+            out.extend(_expand(sub.children, source, values, defines, [*stack, key], total, used))
             continue
-        child.children = _expand(child.children, source, values, defines, stack, total)
+        child.children = _expand(child.children, source, values, defines, stack, total, used)
         out.append(child)
     return out
