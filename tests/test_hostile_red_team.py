@@ -195,8 +195,9 @@ def test_a_mitsuba_alpha_bitmap_past_max_texture_texels_is_refused_from_its_head
 
 def test_a_mitsuba_alpha_bitmap_within_the_limit_is_converted_in_bands(tmp_path):
     """A 4000×2000 PNG of zeros (a few KB): √α = √1e-4 = 0.01 at every texel (α clamped to 1e-4), with the
-    import's peak allocation the float64 result twice over plus the bands' constant (~100 MiB): the whole-image
-    float64 RGB copy and the sRGB curve's temporaries were over 1 GiB for it."""
+    import's peak allocation under the float32 result's size (decoded, converted and written a band of rows at a
+    time; the whole decode and the float64 result were 2x that and more; before them, the whole-image float64 RGB
+    copy and the sRGB curve's temporaries were over 1 GiB)."""
     (tmp_path / "r.png").write_bytes(png_of_zeros(4000, 2000))
     tracemalloc.start()
     try:
@@ -204,8 +205,8 @@ def test_a_mitsuba_alpha_bitmap_within_the_limit_is_converted_in_bands(tmp_path)
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
-    result_bytes = 4000 * 2000 * 8
-    assert peak < 2 * result_bytes + (128 << 20), f"peak {peak / 2**20:.0f} MiB for a {result_bytes / 2**20:.0f} MiB result"
+    result_bytes = 4000 * 2000 * 4  # the float32 √α, which is never whole either (written a band at a time)
+    assert peak < result_bytes, f"peak {peak / 2**20:.0f} MiB for a {result_bytes / 2**20:.0f} MiB result"
     (name,) = [n for n in result.files if n.endswith("sqrt-alpha.exr")]
     derived = result.files[name].data
     assert derived is not None
@@ -215,8 +216,8 @@ def test_a_mitsuba_alpha_bitmap_within_the_limit_is_converted_in_bands(tmp_path)
 
 def test_an_envmaps_mean_is_summed_in_bands(tmp_path):
     """A constant PNG envmap (not EXR or HDR: imported as its solid-angle mean) gives the constant, 64/255 (closed
-    form), with the peak allocation the decoded float32 image plus the bands' constant (~50 MiB; a float64 copy and its
-    weighted product were 4× the image)."""
+    form), with the peak allocation under half the decoded float32 image: decoded and summed a band of rows at a time
+    (the whole float32 decode was the image; before it a float64 copy and its weighted product were 4× that)."""
     (tmp_path / "e.png").write_bytes(oiio_bytes(".png", 4000, 2000, value=64 / 255))
     text = '<scene version="3.0.0">\n<emitter type="envmap"><string name="filename" value="e.png"/></emitter></scene>'
     tracemalloc.start()
@@ -226,9 +227,92 @@ def test_an_envmaps_mean_is_summed_in_bands(tmp_path):
     finally:
         tracemalloc.stop()
     decoded = 4000 * 2000 * 3 * 4
-    assert peak < decoded + (64 << 20), f"peak {peak / 2**20:.0f} MiB for a {decoded / 2**20:.0f} MiB image"
+    assert peak < decoded / 2, f"peak {peak / 2**20:.0f} MiB for a {decoded / 2**20:.0f} MiB image (never whole)"
     (env,) = [light for light in result.scene["lights"] if light["type"] == "environment"]
     np.testing.assert_allclose(env["radiance"], [64 / 255] * 3, rtol=1e-6)
+
+
+def _whole_sqrt_alpha(path, raw: bool) -> np.ndarray:
+    """The computation before the bands (the reference): the whole image in its stored type, its float64 α, √α."""
+    import OpenImageIO as oiio
+
+    from service.importers.mitsuba_maps import LUMINANCE, srgb_to_linear
+
+    inp = oiio.ImageInput.open(str(path))
+    spec = inp.spec()
+    channels = 3 if spec.nchannels >= 3 else 1
+    top = {oiio.UINT8: 255.0, oiio.UINT16: 65535.0}.get(spec.format.basetype)
+    px = np.asarray(inp.read_image(0, 0, 0, channels, spec.format.basetype if top is not None else oiio.FLOAT))
+    inp.close()
+    colour = px.reshape(spec.height, spec.width, channels).astype(np.float64)
+    if top is not None:
+        colour /= top
+        if not raw:
+            colour = srgb_to_linear(colour)
+    alpha = colour @ LUMINANCE if channels == 3 else colour[..., 0]
+    return np.sqrt(np.clip(alpha, 1e-4, 1.0)).astype(np.float32)
+
+
+def _write_image(path, px: np.ndarray, fmt: str, tiled: bool = False) -> None:
+    import OpenImageIO as oiio
+
+    spec = oiio.ImageSpec(px.shape[1], px.shape[0], px.shape[2], getattr(oiio, fmt))
+    if tiled:
+        spec.tile_width = spec.tile_height = 16
+    out = oiio.ImageOutput.create(str(path))
+    assert out.open(str(path), spec) and out.write_image(px), out.geterror()
+    out.close()
+
+
+BANDED = {  # name: (suffix, OpenImageIO type, channels, tiled)
+    "8-bit RGB PNG": (".png", "UINT8", 3, False),
+    "16-bit grey PNG": (".png", "UINT16", 1, False),
+    "8-bit RGBA PNG": (".png", "UINT8", 4, False),
+    "float RGB EXR": (".exr", "FLOAT", 3, False),
+    "tiled half RGB EXR": (".exr", "HALF", 3, True),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BANDED))
+@pytest.mark.parametrize("raw", [False, True])
+def test_a_banded_sqrt_alpha_is_bit_identical_to_the_whole_computation(tmp_path, monkeypatch, case, raw):
+    """√α converted a band of rows at a time (several bands here: BAND_TEXELS made small) is the whole-image
+    computation's bit for bit, scanlines and tiles (bands of whole tile rows), 8/16-bit and float texels."""
+    from service.importers import mitsuba_maps
+
+    suffix, fmt, channels, tiled = BANDED[case]
+    monkeypatch.setattr(mitsuba_maps, "BAND_TEXELS", 1000)
+    rng = np.random.default_rng(3)
+    px = rng.random((75, 61, channels), np.float32)
+    px = (px * 255).astype(np.uint8) if fmt == "UINT8" else (px * 65535).astype(np.uint16) if fmt == "UINT16" else px
+    path = tmp_path / f"alpha{suffix}"
+    _write_image(path, px, fmt, tiled)
+    derived = tmp_path / "sqrt-alpha.exr"
+    derived.write_bytes(mitsuba_maps.sqrt_alpha_exr(path.read_bytes(), suffix, raw, 75 * 61))
+    r = load_texture(derived, "exr", "linear", clamp=False)[..., 0]
+    np.testing.assert_array_equal(r, _whole_sqrt_alpha(path, raw))
+
+
+@pytest.mark.parametrize("tiled", [False, True])
+def test_a_banded_envmap_mean_is_the_whole_computations_within_float64_rounding(tmp_path, monkeypatch, tiled):
+    """The envmap's mean summed by bands (several: BAND_TEXELS made small) against the whole image's float64
+    weighted sum (the computation before the bands; only the order of the additions differs)."""
+    import OpenImageIO as oiio
+
+    from service.importers import mitsuba_maps
+
+    monkeypatch.setattr(mitsuba_maps, "BAND_TEXELS", 1000)
+    px = np.random.default_rng(5).random((90, 180, 3), np.float32) * 4
+    _write_image(tmp_path / "e.exr", px, "FLOAT", tiled)
+    stored = np.asarray(oiio.ImageBuf(str(tmp_path / "e.exr")).get_pixels(oiio.FLOAT), np.float64)
+    weight = np.sin((np.arange(90) + 0.5) / 90 * np.pi)
+    whole = (stored * weight[:, None, None]).sum(axis=(0, 1)) / (weight.sum() * 180)
+    text = '<scene version="3.0.0">\n<emitter type="envmap"><string name="filename" value="e.exr"/></emitter></scene>'
+    from service.importers.mitsuba import _MitsubaImport
+
+    ours = _MitsubaImport(FolderSource(tmp_path), Limits(), Options(), "s.xml")._envmap_mean("e.exr", "<emitter>")
+    np.testing.assert_allclose(ours, whole, rtol=1e-12)
+    assert _mitsuba(tmp_path, text, Limits()).scene  # and the import itself takes it (an EXR envmap: its file)
 
 
 # -- 4b. NRRD headers: skips past the end, a long header, sizes that are not integers ------------------------

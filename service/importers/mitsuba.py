@@ -49,6 +49,7 @@ from ..scene.meshfile import MeshFileError, load_mesh
 from ..scene.plycolors import ply_colors_are_integers, ply_vertex_colors
 from . import mitsuba_uv
 from .errors import ImportRefused
+from .mitsuba_maps import image_row_bands
 from .mitsuba_normals import rewritten, smoothing_depends_on, wound_against_normals
 from .mitsuba_objects import Obj, build
 from .mitsuba_plugins import VERTEX_COLOR, Context, bsdf, emission_checkerboard, integrator, rfilter, rgb, texture
@@ -564,20 +565,17 @@ class _MitsubaImport:
                     raise ImportRefused(
                         f"{where}: '{uri}' has more texels than the limit max_texture_texels={self.limits.max_texture_texels}"
                     )
-                pixels = inp.read_image(0, 0, 0, min(spec.nchannels, 3), oiio.FLOAT)
+                # decoded and summed a band of rows at a time: the whole float32 decode was 768 MB at
+                # max_texture_texels (and, before, a float64 copy and its weighted product 4x that)
+                weight = np.sin((np.arange(spec.height) + 0.5) / spec.height * math.pi)
+                total = np.zeros(3 if spec.nchannels == 1 else min(spec.nchannels, 3))
+                try:
+                    for y, band in image_row_bands(inp, spec, min(spec.nchannels, 3), oiio.FLOAT):
+                        total += (band.astype(np.float64) * weight[y : y + band.shape[0], None, None]).sum(axis=(0, 1))
+                except ValueError:
+                    raise ImportRefused(f"{where}: '{uri}' could not be decoded") from None
             finally:
                 inp.close()
-        if pixels is None:
-            raise ImportRefused(f"{where}: '{uri}' could not be decoded")
-        img = np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, -1)
-        weight = np.sin((np.arange(spec.height) + 0.5) / spec.height * math.pi)
-        # summed a band of rows at a time: a whole-image float64 copy (and its product with the weights) was
-        # 4× the decoded image, 2.3 GiB more for a max_texture_texels EXR of zeros that a REST import uploads small
-        total = np.zeros(3 if img.shape[2] == 1 else min(img.shape[2], 3))
-        step = max(1, (1 << 20) // spec.width)
-        for y in range(0, spec.height, step):
-            band = img[y : y + step, :, :3].astype(np.float64)
-            total += (band * weight[y : y + step, None, None]).sum(axis=(0, 1))
         mean = total / (weight.sum() * spec.width)
         if not np.all(np.isfinite(mean)):
             raise ImportRefused(f"{where}: '{uri}' has non-finite texels")

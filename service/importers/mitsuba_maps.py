@@ -37,16 +37,54 @@ def srgb_to_linear(c: np.ndarray) -> np.ndarray:
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
 
-BAND_TEXELS = 1 << 20
-"""Texels `mitsuba_scalar_texels` turns into float64 at once: a whole-image float64 RGB copy (and the
-sRGB curve's temporaries) took a REST import to 3.4 GiB for a 105 KB PNG of 6000×6000 zeros."""
+BAND_TEXELS = 1 << 18
+"""Texels `sqrt_alpha_exr` and the envmap's mean decode and convert at once (~30 MiB of float64 and the
+sRGB curve's temporaries): the image is never whole in memory. Its whole decode (in its stored type) and
+float64 result took 0.7 GB at 64M texels; before that, a whole-image float64 RGB copy (and the sRGB
+curve's temporaries) took a REST import to 3.4 GiB for a 105 KB PNG of 6000×6000 zeros."""
 
 
-def mitsuba_scalar_texels(data: bytes, ext: str, raw: bool, max_texels: int | None = None) -> np.ndarray:
-    """(height, width) float64: what Mitsuba's bitmap ``eval_1`` returns at each texel of an image file's bytes.
+def image_row_bands(inp, spec, channels: int, fmt):
+    """(first row, (rows, width, channels) pixels in OpenImageIO type `fmt`) of each band of about
+    `BAND_TEXELS` texels of an open image (whole tile rows where it is tiled), top to bottom; ValueError at
+    a band the decoder cannot read (a truncated file fails there, with only that band decoded)."""
+    step = max(1, BAND_TEXELS // spec.width)
+    if spec.tile_width > 0:
+        step = max(1, step // spec.tile_height) * spec.tile_height
+    for y in range(spec.y, spec.y + spec.height, step):
+        y1 = min(y + step, spec.y + spec.height)
+        if spec.tile_width > 0:
+            px = inp.read_tiles(0, 0, spec.x, spec.x + spec.width, y, y1, spec.z, spec.z + max(1, spec.depth), 0, channels, fmt)
+        else:
+            px = inp.read_scanlines(0, 0, y, y1, spec.z, 0, channels, fmt)
+        if px is None or inp.has_error or np.size(px) != (y1 - y) * spec.width * channels:
+            raise ValueError(f"cannot decode the image: {inp.geterror() or 'unknown error'}")
+        yield y - spec.y, np.asarray(px).reshape(y1 - y, spec.width, channels)
+
+
+def mitsuba_scalar_bands(inp, spec, raw: bool):
+    """(first row, (rows, width) float64) of each band: what Mitsuba's bitmap ``eval_1`` returns at each texel.
+
+    8- and 16-bit texels are read in their stored type and divided exactly (a float32 read would round k/255
+    first), sRGB-decoded unless ``raw``; an RGB image's luminance; alpha dropped (RGBA → RGB, YA → Y)."""
+    import OpenImageIO as oiio
+
+    channels = 3 if spec.nchannels >= 3 else 1
+    top = {oiio.UINT8: 255.0, oiio.UINT16: 65535.0}.get(spec.format.basetype)
+    for y, px in image_row_bands(inp, spec, channels, spec.format.basetype if top is not None else oiio.FLOAT):
+        colour = px.astype(np.float64)
+        if top is not None:
+            colour /= top
+            if not raw:
+                colour = srgb_to_linear(colour)
+        yield y, colour @ LUMINANCE if channels == 3 else colour[..., 0]
+
+
+def sqrt_alpha_exr(data: bytes, ext: str, raw: bool, max_texels: int | None = None) -> bytes:
+    """A one-channel float EXR of √α, α the Mitsuba alpha texture's value per texel (clamped to [1e-4, 1]).
 
     An image past ``max_texels`` (the header's width × height) is a ValueError before a texel is decoded;
-    the others are read in their stored type (the channels used only) and converted a band of rows at a time."""
+    the others are decoded, converted and written a band of rows at a time (`mitsuba_scalar_bands`)."""
     import OpenImageIO as oiio
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -56,6 +94,7 @@ def mitsuba_scalar_texels(data: bytes, ext: str, raw: bool, max_texels: int | No
         inp = oiio.ImageInput.open(path)
         if inp is None:
             raise ValueError(oiio.geterror())
+        target = os.path.join(tmp, "roughness.exr")
         try:
             spec = inp.spec()
             if max_texels is not None and spec.width * spec.height > max_texels:
@@ -63,42 +102,19 @@ def mitsuba_scalar_texels(data: bytes, ext: str, raw: bool, max_texels: int | No
                     f"the image is {spec.width}x{spec.height} = {spec.width * spec.height} texels, "
                     f"more than the limit max_texture_texels={max_texels}"
                 )
-            channels = 3 if spec.nchannels >= 3 else 1  # Mitsuba drops alpha (RGBA → RGB, YA → Y)
-            top = {oiio.UINT8: 255.0, oiio.UINT16: 65535.0}.get(spec.format.basetype)
-            # integer texels k/top, exactly (a float32 read would round them first)
-            px = inp.read_image(0, 0, 0, channels, spec.format.basetype if top is not None else oiio.FLOAT)
-            if px is None or inp.has_error:
-                raise ValueError(f"cannot decode the image: {inp.geterror() or 'unknown error'}")
+            out = oiio.ImageOutput.create(target)
+            if out is None or not out.open(target, oiio.ImageSpec(spec.width, spec.height, 1, oiio.FLOAT)):
+                raise RuntimeError(oiio.geterror())
+            try:
+                for y, alpha in mitsuba_scalar_bands(inp, spec, raw):
+                    r = np.sqrt(np.clip(alpha, *ALPHA_RANGE, out=alpha), out=alpha).astype(np.float32)
+                    if not out.write_scanlines(y, y + r.shape[0], 0, np.ascontiguousarray(r[..., None])):
+                        raise RuntimeError(out.geterror())
+            finally:
+                out.close()
         finally:
             inp.close()
-    px = np.asarray(px).reshape(spec.height, spec.width, channels)
-    out = np.empty((spec.height, spec.width), np.float64)
-    step = max(1, BAND_TEXELS // spec.width)
-    for y in range(0, spec.height, step):
-        colour = px[y : y + step].astype(np.float64)
-        if top is not None:
-            colour /= top
-            if not raw:
-                colour = srgb_to_linear(colour)
-        out[y : y + step] = colour @ LUMINANCE if channels == 3 else colour[..., 0]
-    return out
-
-
-def sqrt_alpha_exr(data: bytes, ext: str, raw: bool, max_texels: int | None = None) -> bytes:
-    """A one-channel float EXR of √α, α the Mitsuba alpha texture's value per texel (clamped to [1e-4, 1])."""
-    import OpenImageIO as oiio
-
-    alpha = mitsuba_scalar_texels(data, ext, raw, max_texels)
-    r = np.sqrt(np.clip(alpha, *ALPHA_RANGE, out=alpha), out=alpha).astype(np.float32)
-    with tempfile.TemporaryDirectory() as tmp:
-        path = os.path.join(tmp, "roughness.exr")
-        out = oiio.ImageOutput.create(path)
-        if out is None:
-            raise RuntimeError(oiio.geterror())
-        out.open(path, oiio.ImageSpec(r.shape[1], r.shape[0], 1, oiio.FLOAT))
-        out.write_image(np.ascontiguousarray(r[..., None]))
-        out.close()
-        with open(path, "rb") as f:
+        with open(target, "rb") as f:
             return f.read()
 
 
