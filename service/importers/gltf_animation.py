@@ -95,6 +95,18 @@ class Channel:
         return p / np.linalg.norm(p) if self.path == "rotation" else p
 
 
+FLAT_SCALE = 1e-3
+"""What an animated node's scale factor of 0 becomes: clfarm's transform keys must be invertible (a scale factor,
+and a resampled matrix's determinant, at least 1e-12: 1e-3 on all three axes is 1e-9, under a parent scaled by
+down to 0.1 too), and the node that small is a speck (a flattened one a sheet 1e-3 of its size thick)."""
+
+
+def _unflattened(s: np.ndarray) -> np.ndarray:
+    """Scale factors with those under `FLAT_SCALE` in size made ±`FLAT_SCALE` (a zero +)."""
+    s = np.asarray(s, np.float64)
+    return np.where(np.abs(s) < FLAT_SCALE, np.where(s < 0.0, -FLAT_SCALE, FLAT_SCALE), s)
+
+
 def _trs(node: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     t = np.asarray(node.get("translation", [0.0, 0.0, 0.0]), np.float64)
     r = np.asarray(node.get("rotation", [0.0, 0.0, 0.0, 1.0]), np.float64)
@@ -228,8 +240,13 @@ class AnimationImport:
                     raise ImportRefused(f"{where}.output: a rotation key is the zero quaternion")
                 if mode != "CUBICSPLINE":
                     ch.values = ch.values / norms[:, None]
-            if path == "scale" and np.any(np.abs(ch.values) < 1e-12):
-                raise ImportRefused(f"{where}.output: a scale key is zero (it flattens the node)")
+            if path == "scale" and np.any(np.abs(ch.values) < FLAT_SCALE):
+                # (refused before: "a scale key is zero"; a key of 0 is how glTF exporters pop a node in or out)
+                ch.values = _unflattened(ch.values)
+                self.warnings.append(
+                    f"{where}.output: a scale key of 0 (it flattens the node) is imported as {FLAT_SCALE:g}: "
+                    f"clfarm's transforms must be invertible (the node is {FLAT_SCALE:g} of its size there, not gone)"
+                )
             others = [c for c in self.channels.get(node, []) if c.path == path]
             if others:
                 raise ImportRefused(f"{where}: nodes[{node}].{path} is animated by two channels")
