@@ -174,31 +174,37 @@ def test_a_gltf_node_scaled_to_zero_imports_as_the_limit_of_small_scales(tmp_pat
 
 def _popping_quad(case: str) -> dict:
     """A quad, animated over 1 s (frames 1-25 at 24 fps), whose scale is 0 at second 0.5 (frame 13); "resampled":
-    under an animated parent (its keys world matrices at every frame)."""
+    under an animated parent (its keys world matrices at every frame). Or a static scale of [1, 0, 1] in a moving
+    chain: "rest" on the quad, translated; "parent" on its static parent; "animated parent" on its translated parent."""
     b = quad_builder()
     times = b.accessor([[0.0], [0.5], [1.0]], "SCALAR")
     scales = b.accessor([[1, 1, 1], [0, 0, 0], [1, 1, 1]], "VEC3")
     moves = b.accessor([[0, 0, 0], [0.1, 0, 0], [0, 0, 0]], "VEC3")
-    quad = b.node(mesh=0)
-    roots = [b.node(children=[quad])] if case == "resampled" else [quad]
+    quad = b.node(mesh=0, **({"scale": [1, 0, 1]} if case == "rest" else {}))
+    parented = case in ("resampled", "parent", "animated parent")
+    roots = [b.node(children=[quad], **({"scale": [1, 0, 1]} if "parent" in case else {}))] if parented else [quad]
     d = b.doc(roots)
     d["cameras"] = [{"type": "perspective", "perspective": {"yfov": 1.2, "znear": 0.01}}]
     d["nodes"].append({"camera": 0, "translation": [0.5, 0.5, 3]})
     d["scenes"][0]["nodes"].append(len(d["nodes"]) - 1)
-    channels = [{"sampler": 1, "target": {"node": 1, "path": "translation"}}] if case == "resampled" else []
-    channels.append({"sampler": 0, "target": {"node": 0, "path": "scale"}})
+    channels = [{"sampler": 1, "target": {"node": 1, "path": "translation"}}] if case in ("resampled", "animated parent") else []
+    if case in ("linear", "step", "resampled"):
+        channels.append({"sampler": 0, "target": {"node": 0, "path": "scale"}})
+    elif case != "animated parent":
+        channels.append({"sampler": 1, "target": {"node": 0, "path": "translation"}})
     samplers = [{"input": times, "output": scales, "interpolation": "STEP" if case == "step" else "LINEAR"}]
     samplers.append({"input": times, "output": moves})
     d["animations"] = [{"channels": channels, "samplers": samplers}]
     return d
 
 
-@pytest.mark.parametrize("case", ["linear", "step", "resampled"])
+@pytest.mark.parametrize("case", ["linear", "step", "resampled", "rest", "parent", "animated parent"])
 def test_an_animated_gltf_node_scaled_to_zero_imports_and_renders_as_a_speck(tmp_path, case):
     """A scale key of 0 (how exporters pop a node in or out) was refused ("a scale key is zero"), and passed on it
-    would be a SceneError (clfarm's transforms must be invertible). Now the factor is FLAT_SCALE (warned), every
-    frame renders finite, and where the scale is 0 the image is the empty scene's but for at most a pixel (the
-    speck); elsewhere the quad is seen."""
+    would be a SceneError (clfarm's transforms must be invertible); a static scale of 0 in a moving chain was that
+    SceneError, or under an animated parent "a malformed value (LinAlgError: Singular matrix)". Now the factor is
+    FLAT_SCALE (warned), every frame renders finite, and where the scale is 0 the image is the empty scene's but for
+    at most a pixel (the speck; a few for the 1e-3 sliver of a flattened axis); elsewhere the quad is seen."""
     from farm_fixtures import render_in_process
 
     from service.importers.gltf_animation import FLAT_SCALE
@@ -208,14 +214,15 @@ def test_an_animated_gltf_node_scaled_to_zero_imports_and_renders_as_a_speck(tmp
     d = _popping_quad(case)
     r = import_bytes("gltf", json.dumps(d).encode(), "pop.gltf", FolderSource(tmp_path), Limits(), Options(spp=2, resolution=(12, 8)))
     assert any(f"imported as {FLAT_SCALE:g}" in w for w in r.warnings), r.warnings
+    flat = case in ("rest", "parent", "animated parent")
     scene = validate_scene(r.scene)
     empty = render_in_process({**scene_at(scene, 1).model_dump(mode="json"), "shapes": [], "animation": None}).rgba
     for frame in (1, 7, 13, 19, 25):
         image = render_in_process(scene_at(scene, frame).model_dump(mode="json")).rgba
         assert np.all(np.isfinite(image)), frame
         differ = int(np.any(image != empty, axis=-1).sum())
-        if frame == 13 or (case == "step" and frame == 19):  # scale 0 (held by STEP to frame 25)
-            assert differ <= 1, (frame, differ)
+        if flat or frame == 13 or (case == "step" and frame == 19):  # scale 0 (held by STEP to frame 25)
+            assert differ <= (3 if flat else 1), (frame, differ)
         else:
             assert differ > 10, (frame, differ)
 

@@ -287,6 +287,8 @@ class _GltfImport:
             self.buffers[layout] = buffer_bytes(self.doc, layout, self.blob, self.source.read)
         animation.read()
         self.moving = animation.moving(parents)
+        # a moving mesh's rest world matrix where a scale of 0 makes it singular: its first key's (the track replaces it)
+        self.first_pose = lambda node: animation.world_at(node, parents, animation.t_min, rest)
         materials: dict[str, dict] = {}
         mapped_cache: dict = {}
         shapes = []
@@ -444,7 +446,8 @@ class _GltfImport:
         shape: dict = {"type": "mesh", "name": f"nodes[{node_index}] {where}", "vertices": (pos if moving else p_world).tolist()}
         shape["indices"] = tris.tolist()
         if moving:
-            shape["transform"] = [{"matrix": world.tolist()}]
+            placed = world if abs(np.linalg.det(world[:3, :3])) >= 1e-12 else self.first_pose(node_index)
+            shape["transform"] = [{"matrix": placed.tolist()}]
         if "NORMAL" in layouts:
             n = decode_accessor(layouts["NORMAL"], self.buffers)
             if not moving:

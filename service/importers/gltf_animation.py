@@ -108,9 +108,11 @@ def _unflattened(s: np.ndarray) -> np.ndarray:
 
 
 def _trs(node: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A node's translation, unit rotation and scale, a factor of 0 made `FLAT_SCALE`: only the nodes of a moving
+    node's chain are read here, whose matrices become transform keys (a still node's 0 flattens its vertices)."""
     t = np.asarray(node.get("translation", [0.0, 0.0, 0.0]), np.float64)
     r = np.asarray(node.get("rotation", [0.0, 0.0, 0.0, 1.0]), np.float64)
-    s = np.asarray(node.get("scale", [1.0, 1.0, 1.0]), np.float64)
+    s = _unflattened(node.get("scale", [1.0, 1.0, 1.0]))
     return t, r / max(float(np.linalg.norm(r)), 1e-30), s
 
 
@@ -263,7 +265,8 @@ class AnimationImport:
 
     # -- the node tree ---------------------------------------------------------------------
     def moving(self, parents: dict[int, int | None]) -> set[int]:
-        """The nodes whose world matrix changes: the animated ones and everything below them."""
+        """The nodes whose world matrix changes: the animated ones and everything below them (a warning names each
+        node of their chains whose static scale is 0: it becomes `FLAT_SCALE` in their keys)."""
         out = set()
         for node in parents:
             n: int | None = node
@@ -272,6 +275,20 @@ class AnimationImport:
                     out.add(node)
                     break
                 n = parents[n]
+        chains: set[int] = set()
+        for node in out:
+            m: int | None = node
+            while m is not None:
+                chains.add(m)
+                m = parents[m]
+        for k in sorted(chains):
+            node_doc = self.doc["nodes"][k]
+            scaled = any(c.path == "scale" for c in self.channels.get(k, []))
+            if not scaled and "matrix" not in node_doc and np.any(np.abs(np.asarray(node_doc.get("scale", [1, 1, 1]), float)) < FLAT_SCALE):
+                self.warnings.append(
+                    f"nodes[{k}].scale: a factor of 0 in a moving node's chain is imported as {FLAT_SCALE:g}: "
+                    f"clfarm's transforms must be invertible (the node is {FLAT_SCALE:g} of its size, not flat)"
+                )
         return out
 
     def frame(self, t: float) -> float:
@@ -475,6 +492,12 @@ class AnimationImport:
 
 
 def _local_rest(node: dict, rest: dict[int, np.ndarray], index: int, parents: dict[int, int | None]) -> np.ndarray:
-    """A static node's local matrix from the rest world matrices (parent⁻¹ · world)."""
+    """A static node's local matrix from the rest world matrices (parent⁻¹ · world); from its own TRS where its
+    scale or an ancestor's is 0 (the parent's world has no inverse: it was a LinAlgError), a 0 made `FLAT_SCALE`."""
     parent = parents[index]
+    flat = "matrix" not in node and bool(np.any(np.abs(np.asarray(node.get("scale", [1.0, 1.0, 1.0]), np.float64)) < FLAT_SCALE))
+    if flat or (parent is not None and abs(np.linalg.det(rest[parent][:3, :3])) < 1e-12):
+        if "matrix" in node:
+            return np.asarray(node["matrix"], np.float64).reshape(4, 4).T
+        return _matrix(*_trs(node))
     return rest[index] if parent is None else np.linalg.inv(rest[parent]) @ rest[index]
