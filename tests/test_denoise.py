@@ -347,3 +347,14 @@ def test_clfarm_denoise_of_an_odd_but_valid_exr_is_the_denoiser_on_its_values(tm
     assert attrs["__formats__"]["denoised.R"] == fmt
     for name in names:  # the raw channels as stored, non-finite values included
         np.testing.assert_array_equal(ch[name], stored[name], err_msg=name)
+
+
+def test_clfarm_denoise_takes_max_pixels_from_the_settings(tmp_path):
+    """The data window's limit is the settings' film limit (CLFARM_LIMIT_MAX_PIXELS), as for a render."""
+    from tests.inprocess_cli import clfarm_in_process
+
+    source = tmp_path / "frame.exr"
+    write_test_exr(source, ("R", "G", "B"), np.ones((10, 12, 3), np.float32))
+    r = clfarm_in_process("denoise", str(source), "-o", str(tmp_path / "out.exr"), env={"CLFARM_LIMIT_MAX_PIXELS": "119"})
+    said = " ".join(r.output.split())
+    assert r.exit_code == 2 and said.startswith(f"{source}: its data window is 12x10 pixels, more than the limit max_pixels=119"), said
