@@ -95,10 +95,24 @@ class Channel:
         return p / np.linalg.norm(p) if self.path == "rotation" else p
 
 
+FLAT_SCALE = 1e-3
+"""What an animated node's scale factor of 0 becomes: clfarm's transform keys must be invertible (a scale factor,
+and a resampled matrix's determinant, at least 1e-12: 1e-3 on all three axes is 1e-9, under a parent scaled by
+down to 0.1 too), and the node that small is a speck (a flattened one a sheet 1e-3 of its size thick)."""
+
+
+def _unflattened(s: np.ndarray) -> np.ndarray:
+    """Scale factors with those under `FLAT_SCALE` in size made ±`FLAT_SCALE` (a zero +)."""
+    s = np.asarray(s, np.float64)
+    return np.where(np.abs(s) < FLAT_SCALE, np.where(s < 0.0, -FLAT_SCALE, FLAT_SCALE), s)
+
+
 def _trs(node: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A node's translation, unit rotation and scale, a factor of 0 made `FLAT_SCALE`: only the nodes of a moving
+    node's chain are read here, whose matrices become transform keys (a still node's 0 flattens its vertices)."""
     t = np.asarray(node.get("translation", [0.0, 0.0, 0.0]), np.float64)
     r = np.asarray(node.get("rotation", [0.0, 0.0, 0.0, 1.0]), np.float64)
-    s = np.asarray(node.get("scale", [1.0, 1.0, 1.0]), np.float64)
+    s = _unflattened(node.get("scale", [1.0, 1.0, 1.0]))
     return t, r / max(float(np.linalg.norm(r)), 1e-30), s
 
 
@@ -228,8 +242,13 @@ class AnimationImport:
                     raise ImportRefused(f"{where}.output: a rotation key is the zero quaternion")
                 if mode != "CUBICSPLINE":
                     ch.values = ch.values / norms[:, None]
-            if path == "scale" and np.any(np.abs(ch.values) < 1e-12):
-                raise ImportRefused(f"{where}.output: a scale key is zero (it flattens the node)")
+            if path == "scale" and np.any(np.abs(ch.values) < FLAT_SCALE):
+                # (refused before: "a scale key is zero"; a key of 0 is how glTF exporters pop a node in or out)
+                ch.values = _unflattened(ch.values)
+                self.warnings.append(
+                    f"{where}.output: a scale key of 0 (it flattens the node) is imported as {FLAT_SCALE:g}: "
+                    f"clfarm's transforms must be invertible (the node is {FLAT_SCALE:g} of its size there, not gone)"
+                )
             others = [c for c in self.channels.get(node, []) if c.path == path]
             if others:
                 raise ImportRefused(f"{where}: nodes[{node}].{path} is animated by two channels")
@@ -246,7 +265,8 @@ class AnimationImport:
 
     # -- the node tree ---------------------------------------------------------------------
     def moving(self, parents: dict[int, int | None]) -> set[int]:
-        """The nodes whose world matrix changes: the animated ones and everything below them."""
+        """The nodes whose world matrix changes: the animated ones and everything below them (a warning names each
+        node of their chains whose static scale is 0: it becomes `FLAT_SCALE` in their keys)."""
         out = set()
         for node in parents:
             n: int | None = node
@@ -255,6 +275,20 @@ class AnimationImport:
                     out.add(node)
                     break
                 n = parents[n]
+        chains: set[int] = set()
+        for node in out:
+            m: int | None = node
+            while m is not None:
+                chains.add(m)
+                m = parents[m]
+        for k in sorted(chains):
+            node_doc = self.doc["nodes"][k]
+            scaled = any(c.path == "scale" for c in self.channels.get(k, []))
+            if not scaled and "matrix" not in node_doc and np.any(np.abs(np.asarray(node_doc.get("scale", [1, 1, 1]), float)) < FLAT_SCALE):
+                self.warnings.append(
+                    f"nodes[{k}].scale: a factor of 0 in a moving node's chain is imported as {FLAT_SCALE:g}: "
+                    f"clfarm's transforms must be invertible (the node is {FLAT_SCALE:g} of its size, not flat)"
+                )
         return out
 
     def frame(self, t: float) -> float:
@@ -458,6 +492,12 @@ class AnimationImport:
 
 
 def _local_rest(node: dict, rest: dict[int, np.ndarray], index: int, parents: dict[int, int | None]) -> np.ndarray:
-    """A static node's local matrix from the rest world matrices (parent⁻¹ · world)."""
+    """A static node's local matrix from the rest world matrices (parent⁻¹ · world); from its own TRS where its
+    scale or an ancestor's is 0 (the parent's world has no inverse: it was a LinAlgError), a 0 made `FLAT_SCALE`."""
     parent = parents[index]
+    flat = "matrix" not in node and bool(np.any(np.abs(np.asarray(node.get("scale", [1.0, 1.0, 1.0]), np.float64)) < FLAT_SCALE))
+    if flat or (parent is not None and abs(np.linalg.det(rest[parent][:3, :3])) < 1e-12):
+        if "matrix" in node:
+            return np.asarray(node["matrix"], np.float64).reshape(4, 4).T
+        return _matrix(*_trs(node))
     return rest[index] if parent is None else np.linalg.inv(rest[parent]) @ rest[index]
