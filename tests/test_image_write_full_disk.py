@@ -54,3 +54,43 @@ def test_an_image_cut_short_by_a_full_disk_raises_and_leaves_nothing(tmp_path, s
         assert cut["error"] is not None and cut["error"].startswith(f"cannot write {target}: "), cut
         assert "bytes free on its disk" in cut["error"], cut
         assert cut["left"] == [], cut  # nothing at the target, no temporary beside it
+
+
+ROUGHNESS = """
+import json, os, resource, sys, tempfile
+import numpy as np
+import OpenImageIO as oiio
+from service.importers.mitsuba_maps import sqrt_alpha_exr
+from service.imagefiles import image_bytes, write_image
+px = (np.random.default_rng(2).random((128, 128, 1)) * 255).astype(np.uint8)
+png = image_bytes(lambda p: write_image(p, oiio.ImageSpec(128, 128, 1, oiio.UINT8), px), ".png")
+tempfile.tempdir = sys.argv[1]
+resource.setrlimit(resource.RLIMIT_FSIZE, (int(sys.argv[2]), resource.RLIM_INFINITY))
+try:
+    exr = sqrt_alpha_exr(png, ".png", raw=True)
+    result = {"error": None, "size": len(exr)}
+except OSError as e:
+    result = {"error": str(e)}
+result["left"] = sorted(os.listdir(sys.argv[1]))
+print(json.dumps(result))
+"""
+
+
+def test_a_mitsuba_roughness_map_cut_short_by_a_full_disk_raises(tmp_path):
+    """The importer's √α map (service/importers/mitsuba_maps.py) is written through service.imagefiles: a
+    short EXR (OpenImageIO's writer returning True at its close) is an OSError, not a roughness map taken at
+    its word; nothing is left in the temporary folder."""
+
+    def run(limit: int) -> dict:
+        out = subprocess.run(
+            [sys.executable, "-c", ROUGHNESS, str(tmp_path), str(limit)], capture_output=True, text=True, timeout=60, cwd=REPO
+        )
+        assert out.returncode == 0, out.stderr
+        return json.loads(out.stdout.splitlines()[-1])
+
+    whole = run(1 << 30)
+    assert whole["error"] is None and whole["left"] == [], whole
+    for limit in (whole["size"] // 2, whole["size"] - 1):
+        cut = run(limit)
+        assert cut["error"] is not None and "bytes free on its disk" in cut["error"], cut
+        assert cut["left"] == [], cut

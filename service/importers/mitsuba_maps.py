@@ -24,6 +24,7 @@ import tempfile
 
 import numpy as np
 
+from ..imagefiles import write_image_bands
 from .errors import ImportRefused
 from .mitsuba_objects import Obj
 
@@ -102,16 +103,16 @@ def sqrt_alpha_exr(data: bytes, ext: str, raw: bool, max_texels: int | None = No
                     f"the image is {spec.width}x{spec.height} = {spec.width * spec.height} texels, "
                     f"more than the limit max_texture_texels={max_texels}"
                 )
-            out = oiio.ImageOutput.create(target)
-            if out is None or not out.open(target, oiio.ImageSpec(spec.width, spec.height, 1, oiio.FLOAT)):
-                raise RuntimeError(oiio.geterror())
-            try:
-                for y, alpha in mitsuba_scalar_bands(inp, spec, raw):
-                    r = np.sqrt(np.clip(alpha, *ALPHA_RANGE, out=alpha), out=alpha).astype(np.float32)
-                    if not out.write_scanlines(y, y + r.shape[0], 0, np.ascontiguousarray(r[..., None])):
-                        raise RuntimeError(out.geterror())
-            finally:
-                out.close()
+            # (service.imagefiles checks every write and the file read back whole after the close: a full disk is an
+            # OSError naming the file, not a short EXR taken at its word)
+            write_image_bands(
+                target,
+                oiio.ImageSpec(spec.width, spec.height, 1, oiio.FLOAT),
+                (
+                    (y, np.ascontiguousarray(np.sqrt(np.clip(alpha, *ALPHA_RANGE, out=alpha), out=alpha).astype(np.float32)[..., None]))
+                    for y, alpha in mitsuba_scalar_bands(inp, spec, raw)
+                ),
+            )
         finally:
             inp.close()
         with open(target, "rb") as f:
