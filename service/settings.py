@@ -140,6 +140,14 @@ class Settings(BaseSettings):
         le=60,
         description="a finished tile waits at most this long for others to share its upload request (then it goes with the next upload)",
     )
+    api_patience_seconds: float = Field(
+        default=600.0,
+        gt=0,
+        description="how long a worker holding a task retries an API that does not answer it (unreachable, or 5xx: the "
+        "task's scene, assets, photons, or its result's upload) before it gives the task back for another worker and "
+        "claims nothing more until the API answers (a worker cut off from the API while Redis answers held its tiles for "
+        "ever, renewing their leases)",
+    )
     claim_batch_seconds: float = Field(
         default=0.25,
         ge=0,

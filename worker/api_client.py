@@ -116,12 +116,23 @@ def _detail(resp: httpx.Response) -> str:
 
 
 class ApiClient:
-    def __init__(self, base_url: str, token: str | None, asset_cache: Path, backoff_max: float = 5.0, timeout: float = 60.0):
+    def __init__(
+        self,
+        base_url: str,
+        token: str | None,
+        asset_cache: Path,
+        backoff_max: float = 5.0,
+        timeout: float = 60.0,
+        patience: float | None = None,
+    ):
         headers = {"Authorization": f"Bearer {token}"} if token else {}
         self.http = httpx.Client(base_url=base_url.rstrip("/"), headers=headers, timeout=timeout)
         self.asset_cache = Path(asset_cache)
         self._cache_warned = False  # the asset cache unwritable: said once
         self.backoff_max = backoff_max
+        # a call retried this long (s) gives up (`GaveUp`) even while keep_trying() holds (the worker's
+        # api_patience_seconds: a task's scene, assets or result); None: until keep_trying() is false
+        self.patience = patience
 
     def close(self) -> None:
         self.http.close()
@@ -141,8 +152,10 @@ class ApiClient:
 
         return self._retrying(method, url, keep_trying, attempt)
 
-    def _retrying(self, method: str, url: str, keep_trying: Callable[[], bool], attempt: Callable[[], T]) -> T:
-        """``attempt()`` until it does not raise `_Unavailable` (`_call`'s backoff and `GaveUp`)."""
+    def _retrying(self, method: str, url: str, keep_trying: Callable[[], bool], attempt: Callable[[], T], patient: bool = True) -> T:
+        """``attempt()`` until it does not raise `_Unavailable` (`_call`'s backoff and `GaveUp`: ``keep_trying()``
+        false, or, where ``patient``, `patience` seconds of retries)."""
+        patience = self.patience if patient else None
 
         def log_retry(state: tenacity.RetryCallState) -> None:
             log.warning("API %s %s failed (%s); retrying in %.1f s", method, url, failure(state), next_sleep(state))
@@ -152,7 +165,7 @@ class ApiClient:
 
         retrying = tenacity.Retrying(
             retry=tenacity.retry_if_exception_type(_Unavailable),
-            stop=lambda _: not keep_trying(),
+            stop=lambda state: not keep_trying() or (patience is not None and (state.seconds_since_start or 0.0) > patience),
             wait=exponential(0.1, self.backoff_max),
             before_sleep=log_retry,
             retry_error_callback=gave_up,
@@ -160,7 +173,15 @@ class ApiClient:
         return retrying(attempt)
 
     def wait_ready(self, keep_trying: Callable[[], bool]) -> None:
-        self._call("GET", "/readyz", keep_trying)
+        """Until the API answers /readyz (for as long as ``keep_trying()``: a worker holds no task meanwhile)."""
+
+        def attempt() -> None:
+            try:
+                _check_status(self.http.get("/readyz"))
+            except httpx.TransportError as e:
+                raise _Unavailable(f"{type(e).__name__}: {e}") from None
+
+        self._retrying("GET", "/readyz", keep_trying, attempt, patient=False)
 
     def scene_json(self, job_id: str, keep_trying: Callable[[], bool]) -> bytes:
         return self._call("GET", f"/v1/jobs/{job_id}/scene", keep_trying).content

@@ -207,11 +207,13 @@ class Worker:
             raise SystemExit("clfarm worker needs CLFARM_REDIS_URL and CLFARM_URL (the farm's Redis and API)")
         self.id = s.worker_id or f"{socket.gethostname()}-{os.getpid()}-{secrets.token_hex(2)}"
         self.queue = Queue.from_settings(s, connect(s.redis_url))
-        self.api = ApiClient(s.url, s.worker_token or s.token, s.asset_cache_dir, s.backoff_max_seconds)
+        self.api = ApiClient(s.url, s.worker_token or s.token, s.asset_cache_dir, s.backoff_max_seconds, patience=s.api_patience_seconds)
         self.cache: SceneCache = SceneCache(s.scene_cache_size)
         self.bvh_stats = SharingStats()
         self.geometry: GeometryCache = GeometryCache(2, s.bvh_refit_max_sah_ratio)  # sequences' BVHs by geometry content
         self.stopping = threading.Event()
+        # an API call of a held task gave up after api_patience_seconds: claim nothing more until the API answers (`run`)
+        self.api_unreachable = threading.Event()
         self.current: _InFlight | None = None  # being rendered
         self.queued: deque[_InFlight] = deque()  # claimed with the one rendering, not started yet (claim_batch_seconds)
         self.tile_seconds: dict[str, float] = {}  # the last tile's render time of each recent job (sizes a claim)
@@ -273,6 +275,14 @@ class Worker:
                         self._release_queued()
                         continue
                     self._run_task(self.queued[0].task, self.queued.popleft())
+                    continue
+                if self.api_unreachable.is_set():
+                    # (whatever this worker renders now, it could not hand in: the claimed tiles go back, for workers
+                    # that reach the API, and nothing more is claimed until it answers)
+                    self._release_queued()
+                    self.api.wait_ready(keep_trying=lambda: not self.stopping.is_set())
+                    log.info("the API answers again: claiming")
+                    self.api_unreachable.clear()
                     continue
                 tasks, doorbell, refused = self._claim()
                 if refused == "draining":
@@ -706,13 +716,15 @@ class Worker:
             finally:
                 self.current = None
                 mine = cur.settle()
-        except (RenderCancelled, GaveUp):
+        except (RenderCancelled, GaveUp) as e:
             if not mine:
                 self._after_hung(cur)
                 return
             if cur.timed_out.is_set():
                 self._fail(cur, TaskTimeout(self._timeout_message(cur)), with_traceback=False)
             else:
+                if isinstance(e, GaveUp) and not should_stop():
+                    self._api_lost(cur, "answer (the task's scene, assets or photons)")
                 self._give_back(cur)
             return
         except Exception as e:  # the task failed; the queue decides between retry and failing the job
@@ -977,6 +989,8 @@ class Worker:
                 self.render_seconds += seconds
             log.info("job %s %s: %s (%.2f s)", task.job, task.name, outcome.get("status"), seconds)
         except GaveUp:
+            if not (cur.lost.is_set() or cur.cancelled.is_set() or self.stopping.is_set()):
+                self._api_lost(cur, "take its result")
             self._give_back(cur)
         except ApiRefused as e:
             if e.status in (409, 410):
@@ -1004,6 +1018,20 @@ class Worker:
             self._vanished.add(job)
             causes = "deleted, or Redis restarted without its data"
             log.warning("job %s no longer exists on the farm (%s: %s): its tasks are dropped", job, why, causes)
+
+    def _api_lost(self, cur: _InFlight, what: str) -> None:
+        """The API did not ``what`` for api_patience_seconds while this worker held ``cur`` (a worker cut off from the
+        API while Redis answers kept its tiles for ever, renewing their leases): the task goes back (the caller's
+        `_give_back`) for a worker that reaches the API, and `run` claims nothing more until the API answers."""
+        log.warning(
+            "job %s %s: the API did not %s for api_patience_seconds=%g: given back for another worker; claiming nothing "
+            "more until the API answers",
+            cur.task.job,
+            cur.task.name,
+            what,
+            self.settings.api_patience_seconds,
+        )
+        self.api_unreachable.set()
 
     def _give_back(self, cur: _InFlight) -> None:
         if cur.lost.is_set():
@@ -1070,7 +1098,8 @@ def _own_disk(e: BaseException) -> bool:
 
 
 def _worth_it(curs: list[_InFlight]) -> Callable[[], bool]:
-    """keep_trying of an upload: while one of its tasks is neither lost nor cancelled (not stopping: they are rendered)."""
+    """keep_trying of an upload: while one of its tasks is neither lost nor cancelled (not stopping: they are rendered;
+    the API client's api_patience_seconds bounds it: then the tiles go back to the queue)."""
     return lambda: any(not (c.lost.is_set() or c.cancelled.is_set()) for c in curs)
 
 
