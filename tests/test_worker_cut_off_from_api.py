@@ -78,6 +78,7 @@ def test_a_worker_cut_off_from_the_api_gives_its_tiles_back_and_the_job_finishes
             assert time.monotonic() < deadline, farm.log_tail("worker0")
             time.sleep(0.05)
         forwarder.cut()  # mid-render: the result it is making cannot be handed in
+        held = {t["index"] for t in farm.client.job(jid)["tiles"] if t["state"] == "rendering" and t["worker"] == "cut-off"}
         log = farm.logs / "worker0.log"
         deadline = time.monotonic() + 90
         while "given back for another worker" not in log.read_text():
@@ -87,7 +88,9 @@ def test_a_worker_cut_off_from_the_api_gives_its_tiles_back_and_the_job_finishes
         job = farm.wait_job(jid, timeout=120)
         assert job["state"] == "done", job
         tiles = farm.client.job(jid)["tiles"]
-        assert all(t["worker"] == "reaches-the-api" for t in tiles), tiles  # the cut-off worker's tiles went back
+        # the tile in the cut-off worker's hands at the cut went back (a tile it handed in before the cut, on a
+        # slow machine, stays its own)
+        assert [t for t in tiles if t["index"] in held and t["worker"] != "reaches-the-api"] == [], (held, tiles)
         assert cut_off.poll() is None, farm.log_tail("worker0")  # still alive, waiting for the API
         out = tmp_path / "out.exr"
         farm.client.fetch_image(jid, out)
