@@ -20,22 +20,27 @@ from service.localfarm import free_port
 from service.redis_server import PrivateRedis
 
 
-def _up(data, port: int, log) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, "-m", "service.cli", "--data", str(data), "up", "--workers", "1", "--port", str(port)],
-        env=clean_env(CLFARM_LEASE_SECONDS="2"),
-        stdout=log,
-        stderr=subprocess.STDOUT,
-        cwd=REPO,
-    )
+def _up(data, out) -> tuple[subprocess.Popen, str]:
+    """`clfarm up` on ``data`` (its output appended to ``out``) and the API's URL."""
+    port = free_port()
+    with open(out, "ab") as log:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "service.cli", "--data", str(data), "up", "--workers", "1", "--port", str(port)],
+            env=clean_env(CLFARM_LEASE_SECONDS="2"),
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            cwd=REPO,
+        )
+    return proc, f"http://127.0.0.1:{port}"
 
 
-def _wait_ready(proc: subprocess.Popen, url: str, out) -> None:
+def _ready_client(proc: subprocess.Popen, url: str, out) -> FarmClient:
+    """A client of the API at ``url`` once it answers /readyz (``proc`` alive meanwhile)."""
     deadline = time.monotonic() + 90
     while True:
         try:
             if httpx.get(url + "/readyz").status_code == 200:
-                return
+                return FarmClient(url)
         except httpx.TransportError:
             pass
         assert proc.poll() is None and time.monotonic() < deadline, out.read_text()
@@ -57,13 +62,9 @@ def _alive(pid: int) -> bool:
 def test_sigterm_to_up_mid_job_stops_everything_and_a_second_up_resumes_the_job(tmp_path):
     data, out = tmp_path / "data", tmp_path / "up.out"
     scene = tiny_scene(width=32, height=32, tile=16, spp=slow_spp(1.5), seed=21)
-    port = free_port()
-    url = f"http://127.0.0.1:{port}"
-    with open(out, "ab") as log:
-        first = _up(data, port, log)
+    first, url = _up(data, out)
     try:
-        _wait_ready(first, url, out)
-        client = FarmClient(url)
+        client = _ready_client(first, url, out)
         jid = client.submit(scene)["id"]
         deadline = time.monotonic() + 90
         while (job := client.job(jid))["counts"]["done"] < 1:  # mid-job: one tile done, others to go
@@ -78,13 +79,9 @@ def test_sigterm_to_up_mid_job_stops_everything_and_a_second_up_resumes_the_job(
             first.kill()
     assert not [pid for pid in children if _alive(pid)], out.read_text()
     assert not PrivateRedis(data).answering()
-    port = free_port()
-    url = f"http://127.0.0.1:{port}"
-    with open(out, "ab") as log:
-        second = _up(data, port, log)
+    second, url = _up(data, out)
     try:
-        _wait_ready(second, url, out)
-        client = FarmClient(url)
+        client = _ready_client(second, url, out)
         deadline = time.monotonic() + 120
         while (job := client.job(jid))["state"] not in ("done", "failed", "cancelled"):
             assert time.monotonic() < deadline, job
