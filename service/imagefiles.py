@@ -32,8 +32,9 @@ def _write_error(path: Path, reason: str) -> OSError:
     return OSError(f"cannot write {path}: {reason or 'OpenImageIO gave no reason'}{free}")
 
 
-# the last chunk of every PNG file (length 0, "IEND", its CRC)
+# the last chunk of every PNG file (length 0, "IEND", its CRC); a JPEG's end-of-image marker
 _PNG_END = b"\0\0\0\0IEND\xaeB`\x82"
+_JPEG_END = b"\xff\xd9"
 
 
 def _closed(out, tmp: Path, ok: bool, path: Path) -> None:
@@ -43,9 +44,10 @@ def _closed(out, tmp: Path, ok: bool, path: Path) -> None:
     bytes go out with the close (a full disk, a file-size limit): the PNG and OpenEXR writers return
     True from write_image and close() and set no error. Such a file cut short was renamed into place: a
     done job's image.exr or preview.png, or a tile's result, broken for good. So the farm's formats are
-    checked: a PNG must end with its IEND chunk, an EXR's last chunk of each part must read
-    (`_exr_is_whole`). (A TIFF cut at its end is not caught: its writer's error text after the close
-    is set after a whole write too, "failed TIFFWriteCustomDirectory() of the Exif data".)"""
+    checked: a PNG must end with its IEND chunk, a JPEG with its end-of-image marker, an EXR's last
+    chunk of each part must read (`_exr_is_whole`), and any other format (a TIFF preview: its writer's
+    error text after the close is set after a whole write too, "failed TIFFWriteCustomDirectory() of
+    the Exif data", so it cannot be trusted) must read back whole (`_reads_back`; previews are small)."""
     import OpenImageIO as oiio
 
     reason = out.geterror()  # (close() clears it: read first)
@@ -56,8 +58,12 @@ def _closed(out, tmp: Path, ok: bool, path: Path) -> None:
     suffix = tmp.suffix.lower()
     if suffix == ".png" and not _ends_with(tmp, _PNG_END):
         raise _write_error(path, "the PNG was cut short (no IEND chunk at its end)")
-    if suffix == ".exr" and (missing := _exr_is_whole(tmp)) is not None:
+    elif suffix in (".jpg", ".jpeg") and not _ends_with(tmp, _JPEG_END):
+        raise _write_error(path, "the JPEG was cut short (no end-of-image marker at its end)")
+    elif suffix == ".exr" and (missing := _exr_is_whole(tmp)) is not None:
         raise _write_error(path, f"the EXR was cut short ({missing})")
+    elif suffix not in (".png", ".jpg", ".jpeg", ".exr") and (missing := _reads_back(tmp)) is not None:
+        raise _write_error(path, f"the {suffix.lstrip('.').upper() or 'image'} file was cut short ({missing})")
 
 
 def _ends_with(file: Path, end: bytes) -> bool:
@@ -97,11 +103,56 @@ def _exr_is_whole(file: Path) -> str | None:
         inp.close()
 
 
+def _check_jpeg_room(path: Path, spec) -> None:
+    """Refuse a JPEG that may not fit: libjpeg's writer, as OpenImageIO 3 uses it, ends the whole process
+    (exit status 1, "Output file write error --- out of disk space?") when a write fails, with no
+    error returned and the temporary file left. So its room is checked first: three bytes a pixel per
+    channel and 64 KiB (JPEG's worst case measured here is 1.6: grey noise at quality 100), against the
+    disk's free space and the process's file-size limit. (A disk that fills in between still ends the
+    process: the one race left.)"""
+    if path.suffix.lower() not in (".jpg", ".jpeg"):
+        return
+    import resource
+    import shutil
+
+    need = 3 * spec.width * spec.height * max(spec.nchannels, 1) * max(spec.depth, 1) + (64 << 10)
+    limit = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+    over_limit = limit != resource.RLIM_INFINITY and need > limit
+    try:
+        free = shutil.disk_usage(path.parent).free
+    except OSError:
+        return  # (the open that follows names what is wrong with the folder)
+    if need > free or over_limit:
+        why = f" (the process's file-size limit is {limit} bytes)" if over_limit else ""
+        raise _write_error(path, f"a {spec.width}x{spec.height} JPEG may need up to {need} bytes{why}")
+
+
+def _reads_back(file: Path) -> str | None:
+    """None where every subimage of the file reads whole with OpenImageIO, else its error (a TIFF cut
+    at its end has lost its directory or its last strips, which the open or the read then misses)."""
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(str(file))
+    if inp is None:
+        return (oiio.geterror() or "it does not open").strip().splitlines()[0]
+    try:
+        part = 0
+        while True:
+            if inp.read_image(part, 0, 0, inp.spec().nchannels, oiio.UNKNOWN) is None:
+                return (inp.geterror() or "its pixels do not read").strip().splitlines()[0]
+            part += 1
+            if not inp.seek_subimage(part, 0):
+                return None
+    finally:
+        inp.close()
+
+
 def write_image(path: str | os.PathLike, spec, pixels: np.ndarray) -> None:
     """Write `pixels` with the OpenImageIO ImageSpec `spec`, atomically."""
     import OpenImageIO as oiio
 
     path = Path(path)
+    _check_jpeg_room(path, spec)
     with atomic_path(path, suffix=path.suffix) as tmp:
         out = oiio.ImageOutput.create(str(tmp))
         if out is None or not out.open(str(tmp), spec):
@@ -116,6 +167,7 @@ def write_image_bands(path: str | os.PathLike, spec, bands: Iterable[tuple[int, 
     import OpenImageIO as oiio
 
     path = Path(path)
+    _check_jpeg_room(path, spec)
     with atomic_path(path, suffix=path.suffix) as tmp:
         out = oiio.ImageOutput.create(str(tmp))
         if out is None or not out.open(str(tmp), spec):

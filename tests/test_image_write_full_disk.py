@@ -38,12 +38,14 @@ def _write(path, kind: str, limit: int) -> dict:
     return json.loads(run.stdout.splitlines()[-1])
 
 
-@pytest.mark.parametrize("suffix, kind", [(".png", "byte"), (".exr", "float")])
+@pytest.mark.parametrize("suffix, kind", [(".png", "byte"), (".exr", "float"), (".jpg", "byte"), (".tif", "byte"), (".tif", "float")])
 def test_an_image_cut_short_by_a_full_disk_raises_and_leaves_nothing(tmp_path, suffix, kind):
     """Both failed at size - 1 (the EXR at size // 2 was caught already, the PNG was not): OpenImageIO's
     PNG and OpenEXR writers return True from write_image and close() when the last buffered bytes do not
     go out, and the file cut short was renamed into place (a done job's image.exr or preview.png, a
-    tile's result, broken for good)."""
+    tile's result, broken for good). The TIFF writer did the same (its error text cannot be trusted: a
+    whole write sets one too), and libjpeg's ended the whole process (exit status 1, "Output file write
+    error --- out of disk space?", the temporary file left): a JPEG's room is now checked first."""
     target = tmp_path / f"image{suffix}"
     whole = _write(target, kind, 1 << 30)
     assert whole["error"] is None and whole["left"] == [target.name]
