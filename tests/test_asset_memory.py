@@ -322,6 +322,28 @@ def test_a_compressed_nrrd_grid_read_by_slabs_equals_the_grid(monkeypatch, codec
             vf.load_grid(short, vol)
 
 
+@pytest.mark.parametrize("codec", ["gzip", "bzip2"])
+def test_a_backwards_byte_skip_is_refused_with_compressed_data_as_teem_refuses_it(codec):
+    """Byte skip -1 (the grid is the data's last bytes) is the raw encoding's alone in teem (nrrdByteSkip:
+    "can do backwards byte skip only in raw encoding"); with gzip it had to be inflated whole first."""
+    import service.scene.volumefile as vf
+
+    vol = Volume(
+        format="nrrd",
+        file="g.nrrd",
+        bounds={"min": [-1, -1, -1], "max": [1, 1, 1]},
+        transfer={"points": [[0, 0, 0, 0, 0], [1, 1, 1, 1, 1]]},
+        step=0.05,
+    )
+    grid = np.ones((2, 3, 4), np.float32)
+    data = gzip_nrrd(grid, codec, 0).replace(b"byte skip: 0", b"byte skip: -1")
+    with pytest.raises(vf.VolumeFileError, match=f"byte skip -1 .* only valid with raw encoding, not {codec}"):
+        vf.load_grid(data, vol)
+    assert "only valid with raw encoding" in str(vf.grid_problem(data, vol, 10**6))
+    raw = b"NRRD0004\ntype: float\ndimension: 3\nsizes: 4 3 2\nendian: little\nencoding: raw\nbyte skip: -1\n\n"
+    np.testing.assert_array_equal(vf.load_grid(raw + b"junk" + grid.tobytes(), vol), grid)  # raw: the last bytes
+
+
 def test_the_inflater_read_in_pieces_equals_the_whole_and_stops_at_its_bound():
     import bz2
     import gzip

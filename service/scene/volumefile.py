@@ -29,7 +29,7 @@ from collections.abc import Callable, Iterator
 import numpy as np
 from numpy.lib import format as npy_format
 
-from .bounded_read import Corrupt, Inflater, TooLarge, inflate
+from .bounded_read import Corrupt, Inflater, TooLarge
 from .volume import Volume, check_voxel_count
 
 
@@ -119,8 +119,8 @@ def _read_nrrd(data: bytes, dims: tuple[int, int, int]) -> np.ndarray | Iterator
     """The NRRD grid as [z, y, x]; gzip or bzip2 data as an iterator of its slabs [k, y, x], inflated
     one slab at a time (`Inflater`: never past the grid's size), so a reader converting each slab
     holds no whole inflated grid (the float32 copy of a 512³ float32 grid was beside its inflated
-    bytes: 2x the grid). A byte skip of -1 (the data's last bytes) needs the whole inflated length:
-    such data is inflated whole, as before."""
+    bytes: 2x the grid). A byte skip of -1 (the data's last bytes) is refused with compressed data, as
+    teem refuses it (it would need the whole inflated length before the first voxel)."""
     import nrrd
     from nrrd.reader import _determine_datatype
 
@@ -141,14 +141,8 @@ def _read_nrrd(data: bytes, dims: tuple[int, int, int]) -> np.ndarray | Iterator
         for _ in range(line_skip):
             stream.readline()
         compressed = memoryview(data)[stream.tell() :]  # (a view: the compressed bytes are not copied)
-        if byte_skip == -1:
-            try:
-                raw = inflate(compressed, encoding, expected)
-            except (TooLarge, Corrupt) as e:
-                raise VolumeFileError(f"the NRRD data: {e}") from None
-            if len(raw) < expected:
-                raise VolumeFileError(f"the NRRD data inflates to {len(raw)} bytes; sizes {dims} of {dtype} need {expected}")
-            return np.frombuffer(raw, dtype=dtype, count=math.prod(dims), offset=len(raw) - expected).reshape(dims[::-1])
+        if byte_skip == -1:  # (teem's reader, the format's own, refuses it the same way: nrrdByteSkip)
+            raise VolumeFileError(f"the NRRD byte skip -1 (the data's last bytes) is only valid with raw encoding, not {given}")
         if dtype.kind not in _REAL_KINDS:
             raise VolumeFileError(f"the NRRD file has type {dtype}; a volume needs real numbers")
         return _inflated_slabs(Inflater(compressed, encoding, expected + byte_skip), byte_skip, dims, dtype)
