@@ -92,6 +92,13 @@ class Settings(BaseSettings):
     )
     opencl_device: str = Field(default="", description="substring of the device name; empty: the platform's first CPU device")
     pocl_cache_dir: Path = Field(default_factory=lambda: _default_cache_dir() / "pocl")
+    pocl_cache_bytes: int = Field(
+        default=2 * 1024**3,
+        ge=1,
+        description="PoCL's cache folder (its compiled programs, and clfarm's program binaries in it): least recently used "
+        "entries go past this size, at a process's start and after its builds (never one used within the last hour; "
+        "worker/cache_pruning.py)",
+    )
     local_size: int = Field(default=64, ge=1, le=1024, description="fixed OpenCL work-group size")
     samples_per_pass: int = Field(default=8, ge=1, description="samples per pixel per kernel launch (cancel granularity)")
     lease_seconds: float = Field(default=30.0, gt=0, description="a claimed tile whose worker stops renewing for this long is taken over")
@@ -173,6 +180,12 @@ class Settings(BaseSettings):
     frame_padding: int = Field(default=4, ge=1, le=9, description="digits of the frame number in a sequence's file names (NAME.####.exr)")
     worker_id: str | None = Field(default=None, description="consumer name of this worker; default host-pid-random")
     asset_cache_dir: Path = Field(default_factory=lambda: _default_cache_dir() / "assets", description="worker's disk cache of assets")
+    asset_cache_bytes: int = Field(
+        default=20 * 1024**3,
+        ge=1,
+        description="the worker's asset cache: least recently used assets go past this size, at its start and after each "
+        "asset it stores (never one used within the last hour; worker/cache_pruning.py)",
+    )
     backoff_max_seconds: float = Field(default=5.0, gt=0, description="longest wait between retries while Redis or the API is down")
 
     # -- farm policy ------------------------------------------------------------------

@@ -21,6 +21,7 @@ import tenacity
 from service.atomicfile import atomic_path, make_private, write_atomic
 from service.backoff import exponential, failure, next_sleep
 
+from .cache_pruning import asset_entries, prune, prune_in_background, touch
 from .zero_copy import aligned_empty
 
 log = logging.getLogger("clfarm.worker.api")
@@ -124,11 +125,17 @@ class ApiClient:
         backoff_max: float = 5.0,
         timeout: float = 60.0,
         patience: float | None = None,
+        asset_cache_bytes: int | None = None,
     ):
+        """``asset_cache_bytes``: the asset cache's cap (worker/cache_pruning.py), pruned now and after each asset
+        stored; None: never pruned."""
         headers = {"Authorization": f"Bearer {token}"} if token else {}
         self.http = httpx.Client(base_url=base_url.rstrip("/"), headers=headers, timeout=timeout)
         self.asset_cache = Path(asset_cache)
         self._cache_warned = False  # the asset cache unwritable: said once
+        self.asset_cache_bytes = asset_cache_bytes
+        if asset_cache_bytes is not None:  # (before any task: nothing of this process's is in use yet)
+            prune(self.asset_cache, asset_entries, asset_cache_bytes, what="the asset cache", setting="asset_cache_bytes")
         self.backoff_max = backoff_max
         # a call retried this long (s) gives up (`GaveUp`) even while keep_trying() holds (the worker's
         # api_patience_seconds: a task's scene, assets or result); None: until keep_trying() is false
@@ -192,6 +199,7 @@ class ApiClient:
         try:
             data = path.read_bytes()
             if hashlib.sha256(data).hexdigest() == sha256:
+                touch(path)  # (used: the pruning keeps it longest)
                 return data
         except OSError:
             pass
@@ -200,6 +208,7 @@ class ApiClient:
             try:
                 make_private(self.asset_cache)
                 write_atomic(path, data, durable=False)  # a torn cache file fails its hash and is fetched again
+                self._prune_asset_cache()
             except OSError as e:  # a cache: the worker's disk full or read-only is no reason to fail the tile
                 if not self._cache_warned:
                     self._cache_warned = True
@@ -212,6 +221,7 @@ class ApiClient:
         (`asset`'s bytes then). For the largest assets (a volume grid), which the worker maps."""
         path = self.asset_cache / sha256[:2] / sha256
         if path.is_file() and _file_sha256(path) == sha256:
+            touch(path)  # (in use from now: the pruning leaves it for an hour at least)
             return path
         url = f"/v1/assets/{sha256}"
 
@@ -237,12 +247,20 @@ class ApiClient:
 
         try:
             if self._retrying("GET", url, keep_trying, attempt):
+                self._prune_asset_cache()
                 return path
         except OSError as e:  # the cache cannot be written: the bytes, as `asset` fetches them
             if not self._cache_warned:
                 self._cache_warned = True
                 log.warning("the asset cache %s cannot be written (%s); assets are fetched, not kept", self.asset_cache, e)
         return None  # (bytes that do not match: `asset`'s caller refuses them, naming the asset)
+
+    def _prune_asset_cache(self) -> None:
+        """The asset cache's least recently used assets removed past its cap, on a thread of its own (at most once a minute)."""
+        if self.asset_cache_bytes is not None:
+            prune_in_background(
+                self.asset_cache, asset_entries, self.asset_cache_bytes, what="the asset cache", setting="asset_cache_bytes"
+            )
 
     def photon_pass(self, job_id: str, pass_index: int, keep_trying: Callable[[], bool], frame_index: int = 0) -> bytes:
         """One pass's photon map (.npy bytes): every photon task of the pass, in chunk order (of a

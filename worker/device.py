@@ -20,15 +20,19 @@ import os
 import tempfile
 import threading
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from service.settings import Settings, get_settings
 
+from .cache_pruning import pocl_entries, prune, prune_in_background
 from .pocl_cache_check import remove_truncated_files
 
 log = logging.getLogger("clfarm.worker.device")
 # the PoCL cache folders this process has checked for truncated files
 _checked_caches: set[str] = set()
+# the pocl_cache_bytes setting of the process's first device (`prune_pocl_cache`); None: not known yet
+_pocl_cache_bytes: int | None = None
 
 
 def _prepare_environment(settings: Settings) -> None:
@@ -46,7 +50,20 @@ def _prepare_environment(settings: Settings) -> None:
         return
     if cache not in _checked_caches:  # (once a process: `import_opencl` runs before each `open_device`)
         _checked_caches.add(cache)
+        global _pocl_cache_bytes
+        _pocl_cache_bytes = settings.pocl_cache_bytes
+        # here, before PoCL is loaded: nothing of this process's is in use yet (at most once a minute: one stat)
+        prune(Path(cache), pocl_entries, settings.pocl_cache_bytes, what="PoCL's cache", setting="pocl_cache_bytes")
         remove_truncated_files(cache)
+
+
+def prune_pocl_cache() -> None:
+    """PoCL's cache folder (clfarm's program binaries in it too) pruned to ``pocl_cache_bytes`` on a thread of its
+    own, at most once a minute (worker/cache_pruning.py): after each build from source, where PoCL may have stored
+    a new program (the process's start prunes it in `_prepare_environment`)."""
+    cache = os.environ.get("POCL_CACHE_DIR")
+    if cache and _pocl_cache_bytes is not None:
+        prune_in_background(Path(cache), pocl_entries, _pocl_cache_bytes, what="PoCL's cache", setting="pocl_cache_bytes")
 
 
 if TYPE_CHECKING:
@@ -102,6 +119,7 @@ class Device:
                         raise DeviceError(f"OpenCL program failed to build: {e}") from e
                     if self.binaries is not None:
                         self.binaries.store_later(self, prog, text, options)
+                    prune_pocl_cache()
                 self._programs[key] = prog
             return prog
 

@@ -207,7 +207,14 @@ class Worker:
             raise SystemExit("clfarm worker needs CLFARM_REDIS_URL and CLFARM_URL (the farm's Redis and API)")
         self.id = s.worker_id or f"{socket.gethostname()}-{os.getpid()}-{secrets.token_hex(2)}"
         self.queue = Queue.from_settings(s, connect(s.redis_url))
-        self.api = ApiClient(s.url, s.worker_token or s.token, s.asset_cache_dir, s.backoff_max_seconds, patience=s.api_patience_seconds)
+        self.api = ApiClient(
+            s.url,
+            s.worker_token or s.token,
+            s.asset_cache_dir,
+            s.backoff_max_seconds,
+            patience=s.api_patience_seconds,
+            asset_cache_bytes=s.asset_cache_bytes,
+        )
         self.cache: SceneCache = SceneCache(s.scene_cache_size)
         self.bvh_stats = SharingStats()
         self.geometry: GeometryCache = GeometryCache(2, s.bvh_refit_max_sah_ratio)  # sequences' BVHs by geometry content

@@ -155,7 +155,10 @@ class ProgramBinaries:
         try:
             if binary is None:
                 raise ValueError("not a whole binary of this program")
-            return cl.Program(device.ctx, [device.device], [binary]).build(options=list(options))
+            program = cl.Program(device.ctx, [device.device], [binary]).build(options=list(options))
+            with contextlib.suppress(OSError):
+                os.utime(path)  # (used: worker/cache_pruning.py, which prunes this folder with PoCL's, keeps it longest)
+            return program
         except (cl.Error, RuntimeError, ValueError):
             with contextlib.suppress(OSError):
                 path.unlink()
