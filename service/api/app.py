@@ -43,6 +43,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from .. import __version__
 from ..atomicfile import remove_abandoned
 from ..events import AsyncEvents
+from ..prepared_store import PreparedStore
 from ..protocol.connection import refusal
 from ..protocol.queue import Queue, connect
 from ..scene import Scene
@@ -300,6 +301,14 @@ def _remove_unfinished_submits(settings: Settings, storage: Storage, queue: Queu
         log.info("removed the files of %d submit(s) that Redis never took (it was unreachable, or an API stopped mid-submit)", removed)
 
 
+def _fit_prepared_store(settings: Settings) -> None:
+    """The prepared-BVH store fitted to ``prepared_cache_bytes`` at the start (it is evicted after each store, so a
+    cap lowered since the last one held only from the next store on)."""
+    removed = PreparedStore(settings.data / "prepared", settings.prepared_cache_bytes).evict()
+    if removed:
+        log.info("removed %d least recently used prepared BVHs to fit prepared_cache_bytes=%d", len(removed), settings.prepared_cache_bytes)
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
     if not settings.redis_url:
@@ -321,6 +330,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         _remove_abandoned_uploads(settings)
         if storage.remove_deleted_leftovers():
             log.info("finished removing the folders of deleted jobs (an API stopped while it removed them)")
+        _fit_prepared_store(settings)
         await run_in_threadpool(_remove_unfinished_submits, settings, storage, queue)
         await run_in_threadpool(_warn_of_eviction, queue)
         task = asyncio.create_task(_recovery_loop(farm))
