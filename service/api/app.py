@@ -55,6 +55,7 @@ from .deps import ApiError, Farm, require_client
 from .head_requests import HeadAsGet
 from .http_caching import ConditionalGet
 from .http_metrics import HttpMetrics
+from .job_retention import RetentionSweep
 from .problem_details import document_problems, problem_response
 from .range_requests import IgnoreBadRanges
 from .redaction import Redactor
@@ -230,9 +231,11 @@ def _openapi(app: FastAPI):
 async def _recovery_loop(farm: Farm) -> None:
     """Finish assemblies whose API instance died (their guard lapsed); continue enqueueing the tiles of
     big jobs whose API stopped between chunks (service/api/enqueuer.py), first at start-up; fail the
-    active jobs whose task records Redis evicted (`Queue.fail_lost_jobs`, a page of them a period)."""
+    active jobs whose task records Redis evicted (`Queue.fail_lost_jobs`, a page of them a period); remove the
+    jobs that ended more than job_retention_days ago (service/api/job_retention.py, a page a period)."""
     period = max(0.5, min(10.0, farm.settings.lease_seconds / 3))
     lost_cursor = 0
+    retention = RetentionSweep(farm)
     try:
         await run_in_threadpool(farm.enqueuer.recover)
     except redis.RedisError:
@@ -247,6 +250,7 @@ async def _recovery_loop(farm: Farm) -> None:
             lost_cursor, failed = await run_in_threadpool(farm.queue.fail_lost_jobs, lost_cursor)
             for job_id in failed:
                 log.warning("job %s failed: Redis has lost the records of its tasks (a key evicted?)", job_id)
+            await run_in_threadpool(retention.run)
         except redis.RedisError:
             pass  # Redis is down: try again next period
         except Exception:

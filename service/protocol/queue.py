@@ -262,10 +262,26 @@ class Queue(
             status, n = self.scripts.retry(args=args)
         return status, int(n)
 
-    def delete(self, job_id: str) -> str:
+    def delete(self, job_id: str, ended_before_ms: int | None = None) -> str:
         """'ok', 'missing' or 'assembling'. The job is gone at once; a big one's stream entries and tile hash
-        leave by `clean_up_more` (as for `cancel`)."""
-        return self.scripts.delete(args=[self.prefix, job_id])
+        leave by `clean_up_more` (as for `cancel`). With ``ended_before_ms`` (Redis time), only a job that ended
+        (done, failed, cancelled) before then is deleted, in the same step; else 'kept'."""
+        args = [self.prefix, job_id] + ([int(ended_before_ms)] if ended_before_ms is not None else [])
+        return self.scripts.delete(args=args)
+
+    def ended_jobs(self, state: str, start: int, count: int) -> list[tuple[str, int]]:
+        """A page of the jobs in the ended ``state`` (done, failed, cancelled), oldest submitted first: (id, when it
+        ended, ms of Redis time; 0 where the record has no such time)."""
+        ids = cast("list[str]", self.r.zrange(self._k("jobs", state), start, start + count - 1))
+        p = self.r.pipeline(transaction=False)
+        for jid in ids:
+            p.hget(self._k("job", jid), f"{state}_at")
+        return [(jid, int(float(at)) if at else 0) for jid, at in zip(ids, p.execute(), strict=True)]
+
+    def now_ms(self) -> int:
+        """Redis's clock, in ms (the time every record is stamped with)."""
+        sec, usec = cast("tuple[int, int]", self.r.time())
+        return sec * 1000 + usec // 1000
 
     # -- worker side ------------------------------------------------------------------------
     def claim(self, worker: str, scan: int = 64, held: Iterable[Task] = (), tags: Iterable[str] = ()) -> tuple[Task | None, str]:

@@ -32,6 +32,7 @@ from ..deps import (
     require_client,
     require_reader,
 )
+from ..job_retention import remove_job
 from ..tile_page_replies import TILES_PAGE_MAX, add_tile_page
 from ..uploads import json_body, read_body
 
@@ -204,15 +205,11 @@ def retry_job(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User 
 @router.delete("/{job_id}", status_code=204, responses=error_responses(401, 404, 409, 422, 503))
 def delete_job(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User = Depends(current_user)) -> Response:
     check_job_owner(farm, user, job_id)
-    status = farm.queue.delete(job_id)
+    status = remove_job(farm, job_id)
     if status == "missing":
         raise ApiError(404, f"job {job_id} not found")
     if status != "ok":
         raise ApiError(409, f"job {job_id} is {status}; delete it once it has been assembled")
-    farm.enqueuer.kick_cleanup(job_id)  # a big job's stream entries and tile hash
-    farm.queue.forget_render(job_id)  # a deleted job is no render cache answer
-    farm.storage.delete_job(job_id)
-    farm.assembler.forget(job_id)
     return Response(status_code=204)
 
 

@@ -1,4 +1,5 @@
--- ARGV: P, jid. The job is gone at once for every reader (its hash, indexes and logs); the stream
+-- ARGV: P, jid[, cutoff_ms]. With a cutoff (the retention sweep, service/api/job_retention.py), only a job that
+-- ended (done, failed, cancelled) before it is deleted, else 'kept'. The job is gone at once for every reader (its hash, indexes and logs); the stream
 -- entries of its tiles go now for a job of at most one clean-up chunk (chunk_of), else by
 -- lua/cleanup.lua in chunks from P:deleted:<jid> (cursor, total) and its renamed tile hash
 -- P:deleted:<jid>:tiles (the jobs of P:deleting; every API's recovery loop continues them).
@@ -7,6 +8,12 @@ local jk = jkey(jid)
 local state = redis.call('HGET', jk, 'state')
 if not state then return 'missing' end
 if state == 'assembling' then return state end
+if ARGV[3] then
+  local ended = tonumber(redis.call('HGET', jk, state .. '_at') or '')
+  if not (state == 'done' or state == 'failed' or state == 'cancelled') or not ended or ended >= tonumber(ARGV[3]) then
+    return 'kept'
+  end
+end
 local idem = redis.call('HGET', jk, 'idem_key')
 if not idem then
   local token = redis.call('HGET', jk, 'client_token')  -- a job from before users
