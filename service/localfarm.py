@@ -28,6 +28,7 @@ workers on purpose leave it off.
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -40,7 +41,7 @@ from pathlib import Path
 
 import httpx
 
-from .atomicfile import make_private, open_private
+from .atomicfile import atomic_path, make_private, open_private
 from .childprocess import farm_child
 from .redis_server import PrivateRedis
 from .settings import Settings
@@ -272,13 +273,38 @@ class LocalFarm:
         self.restarts += 1
         return code
 
+    def rotate_logs(self) -> list[Path]:
+        """Each log file of the farm's processes past ``log_file_bytes`` copied to ``NAME.log.1`` (replacing the one
+        before) and emptied in place; the files rotated. The processes keep writing to the same file: they hold it open
+        in append mode, so their next line goes at its new end (logrotate's copytruncate; a line written between the
+        copy and the truncation is lost). So a farm that runs for months keeps at most twice the cap per process."""
+        cap = self.settings.log_file_bytes
+        rotated = []
+        try:
+            logs = [p for p in self.logs.iterdir() if p.suffix == ".log"]
+        except OSError:
+            logs = []
+        if self.redis is not None:
+            logs.append(self.redis.dir / "redis.log")  # (the private Redis opens it for each line it writes)
+        for log in logs:
+            try:
+                if not log.is_file() or log.stat().st_size <= cap:
+                    continue
+                with atomic_path(log.with_name(log.name + ".1")) as tmp:
+                    shutil.copyfile(log, tmp)
+                os.truncate(log, 0)
+                rotated.append(log)
+            except OSError as e:  # (a full disk: the next pass tries again)
+                print(f"clfarm: rotating {log} failed: {e}", file=sys.stderr)
+        return rotated
+
     def start_supervisor(
         self,
         interval: float = 0.5,
         on_restart: Callable[[int, int], None] | None = None,
         on_redis_restart: Callable[[int], None] | None = None,
     ) -> None:
-        """Run `supervise_redis` and `supervise` every ``interval`` seconds in a background thread until `stop`."""
+        """Run `supervise_redis`, `supervise` and `rotate_logs` every ``interval`` seconds in a background thread until `stop`."""
 
         def loop() -> None:
             while not self._stopping.wait(interval):
@@ -289,6 +315,7 @@ class LocalFarm:
                     for i, code in self.supervise():
                         if on_restart is not None:
                             on_restart(i, code)
+                    self.rotate_logs()
                 except Exception as e:  # keep supervising; the next pass tries again
                     print(f"clfarm: supervising the workers failed: {e}", file=sys.stderr)
 

@@ -61,6 +61,12 @@ class Settings(BaseSettings):
     log_format: str = Field(
         default="text", pattern="^(text|json)$", description="text: one readable line per record; json: one JSON object per line"
     )
+    log_file_bytes: int = Field(
+        default=64 * 1024**2,
+        ge=4096,
+        description="a log file of the local farm (`clfarm up`, `clfarm render`: DATA/logs/NAME.log) past this size is copied "
+        "to NAME.log.1, replacing the one before, and emptied: at most about twice this per process",
+    )
     access_log: bool = Field(default=True, description="the API logs every request (method, path, status, duration, user)")
 
     # -- API --------------------------------------------------------------------------
