@@ -176,9 +176,17 @@ def test_processes_pruning_one_folder_at_once_remove_the_oldest_once_and_nothing
         subprocess.Popen([sys.executable, "-c", PRUNER, str(cache), str(go), str(cap)], stdout=subprocess.PIPE, text=True) for _ in range(4)
     ]
     time.sleep(1.0)  # (all four waiting for the file: started at once however slow their imports)
+    before = {e.path for e in pocl_entries(cache)}
+    # meanwhile PoCL builds a new program into the folder: its files are new, so in use
+    builder = subprocess.Popen(
+        [sys.executable, "-c", TINY_PROGRAM.replace("1.0f", "2.0f")], env={**os.environ, "POCL_CACHE_DIR": str(cache)}
+    )
     go.write_bytes(b"")
     outs = [p.communicate(timeout=120)[0].split() for p in procs]
+    assert builder.wait(timeout=300) == 0
     assert all(p.returncode == 0 for p in procs)
+    (built,) = [e.path for e in pocl_entries(cache) if e.path not in before and not e.leftover]
+    assert (built / "program.bc").is_file() and list(built.rglob("*.so")), "the program built meanwhile is whole"
     removed = [name for out in outs for name in out]
     assert sorted(removed) == sorted([old_binary.name, *names[:19]]), "the oldest, each once"
     assert [e.is_dir() for e in entries] == [False] * 19 + [True] * 21
