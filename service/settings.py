@@ -61,6 +61,12 @@ class Settings(BaseSettings):
     log_format: str = Field(
         default="text", pattern="^(text|json)$", description="text: one readable line per record; json: one JSON object per line"
     )
+    log_file_bytes: int = Field(
+        default=64 * 1024**2,
+        ge=4096,
+        description="a log file of the local farm (`clfarm up`, `clfarm render`: DATA/logs/NAME.log) past this size is copied "
+        "to NAME.log.1, replacing the one before, and emptied: at most about twice this per process",
+    )
     access_log: bool = Field(default=True, description="the API logs every request (method, path, status, duration, user)")
 
     # -- API --------------------------------------------------------------------------
@@ -92,6 +98,13 @@ class Settings(BaseSettings):
     )
     opencl_device: str = Field(default="", description="substring of the device name; empty: the platform's first CPU device")
     pocl_cache_dir: Path = Field(default_factory=lambda: _default_cache_dir() / "pocl")
+    pocl_cache_bytes: int = Field(
+        default=2 * 1024**3,
+        ge=1,
+        description="PoCL's cache folder (its compiled programs, and clfarm's program binaries in it): least recently used "
+        "entries go past this size, at a process's start and after its builds (never one used within the last hour; "
+        "worker/cache_pruning.py)",
+    )
     local_size: int = Field(default=64, ge=1, le=1024, description="fixed OpenCL work-group size")
     samples_per_pass: int = Field(default=8, ge=1, description="samples per pixel per kernel launch (cancel granularity)")
     lease_seconds: float = Field(default=30.0, gt=0, description="a claimed tile whose worker stops renewing for this long is taken over")
@@ -173,6 +186,12 @@ class Settings(BaseSettings):
     frame_padding: int = Field(default=4, ge=1, le=9, description="digits of the frame number in a sequence's file names (NAME.####.exr)")
     worker_id: str | None = Field(default=None, description="consumer name of this worker; default host-pid-random")
     asset_cache_dir: Path = Field(default_factory=lambda: _default_cache_dir() / "assets", description="worker's disk cache of assets")
+    asset_cache_bytes: int = Field(
+        default=20 * 1024**3,
+        ge=1,
+        description="the worker's asset cache: least recently used assets go past this size, at its start and after each "
+        "asset it stores (never one used within the last hour; worker/cache_pruning.py)",
+    )
     backoff_max_seconds: float = Field(default=5.0, gt=0, description="longest wait between retries while Redis or the API is down")
 
     # -- farm policy ------------------------------------------------------------------
@@ -189,6 +208,12 @@ class Settings(BaseSettings):
         gt=0,
         description="an offline worker (no heartbeat) is removed from the worker list after this long "
         "(by hand: clfarm workers remove ID)",
+    )
+    job_retention_days: float = Field(
+        default=0.0,
+        ge=0,
+        description="a job that ended (done, failed, cancelled) more than this many days ago is deleted, its records and its "
+        "folder (image, tiles, scene), as by DELETE /v1/jobs/{id}; 0: kept until deleted (service/api/job_retention.py)",
     )
     max_scene_bytes: int = Field(default=64 * 1024 * 1024, ge=1, description="largest scene JSON accepted by POST /v1/jobs")
     redis_server: str | None = Field(

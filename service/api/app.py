@@ -43,6 +43,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from .. import __version__
 from ..atomicfile import remove_abandoned
 from ..events import AsyncEvents
+from ..prepared_store import PreparedStore
 from ..protocol.connection import refusal
 from ..protocol.queue import Queue, connect
 from ..scene import Scene
@@ -54,6 +55,7 @@ from .deps import ApiError, Farm, require_client
 from .head_requests import HeadAsGet
 from .http_caching import ConditionalGet
 from .http_metrics import HttpMetrics
+from .job_retention import RetentionSweep
 from .problem_details import document_problems, problem_response
 from .range_requests import IgnoreBadRanges
 from .redaction import Redactor
@@ -229,9 +231,11 @@ def _openapi(app: FastAPI):
 async def _recovery_loop(farm: Farm) -> None:
     """Finish assemblies whose API instance died (their guard lapsed); continue enqueueing the tiles of
     big jobs whose API stopped between chunks (service/api/enqueuer.py), first at start-up; fail the
-    active jobs whose task records Redis evicted (`Queue.fail_lost_jobs`, a page of them a period)."""
+    active jobs whose task records Redis evicted (`Queue.fail_lost_jobs`, a page of them a period); remove the
+    jobs that ended more than job_retention_days ago (service/api/job_retention.py, a page a period)."""
     period = max(0.5, min(10.0, farm.settings.lease_seconds / 3))
     lost_cursor = 0
+    retention = RetentionSweep(farm)
     try:
         await run_in_threadpool(farm.enqueuer.recover)
     except redis.RedisError:
@@ -246,6 +250,7 @@ async def _recovery_loop(farm: Farm) -> None:
             lost_cursor, failed = await run_in_threadpool(farm.queue.fail_lost_jobs, lost_cursor)
             for job_id in failed:
                 log.warning("job %s failed: Redis has lost the records of its tasks (a key evicted?)", job_id)
+            await run_in_threadpool(retention.run)
         except redis.RedisError:
             pass  # Redis is down: try again next period
         except Exception:
@@ -300,6 +305,14 @@ def _remove_unfinished_submits(settings: Settings, storage: Storage, queue: Queu
         log.info("removed the files of %d submit(s) that Redis never took (it was unreachable, or an API stopped mid-submit)", removed)
 
 
+def _fit_prepared_store(settings: Settings) -> None:
+    """The prepared-BVH store fitted to ``prepared_cache_bytes`` at the start (it is evicted after each store, so a
+    cap lowered since the last one held only from the next store on)."""
+    removed = PreparedStore(settings.data / "prepared", settings.prepared_cache_bytes).evict()
+    if removed:
+        log.info("removed %d least recently used prepared BVHs to fit prepared_cache_bytes=%d", len(removed), settings.prepared_cache_bytes)
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
     if not settings.redis_url:
@@ -321,6 +334,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         _remove_abandoned_uploads(settings)
         if storage.remove_deleted_leftovers():
             log.info("finished removing the folders of deleted jobs (an API stopped while it removed them)")
+        _fit_prepared_store(settings)
         await run_in_threadpool(_remove_unfinished_submits, settings, storage, queue)
         await run_in_threadpool(_warn_of_eviction, queue)
         task = asyncio.create_task(_recovery_loop(farm))
