@@ -4,7 +4,8 @@
 MeshLab, Houdini, the PBR extension's ``Pr``/``Pm``/``Ke``); `map_mtl` maps one material:
 
 * ``Pr`` or ``Pm`` (the PBR extension, Blender's exporter writes both) → `gltf_pbr`: base_color ``Kd``,
-  metallic ``Pm`` (0), roughness ``Pr`` (1), ``map_Kd`` its base colour texture;
+  metallic ``Pm`` (0), roughness ``Pr`` (1), ``map_Kd`` its base colour texture (times ``Kd`` where the material
+  gives one, else alone: Blender leaves ``Kd`` out where a texture feeds the base colour);
 * ``illum`` 4, 6, 7 (refraction) → `dielectric` of ior ``Ni`` (1.5; an ior ≤ 1: 1.5, warning);
 * a ``Ks`` above 0 with ``Ns`` (Phong exponent) → `blinn_phong` (kd, ks, exponent max(Ns, 1)), ks scaled
   down where kd + ks > 1 (energy; warning);
@@ -135,6 +136,8 @@ def map_mtl(m: MtlMaterial, where: str, texture) -> Mapped:
     illum = int(scalar("illum", 2))
     maps = m.maps
     color_tex = texture(maps["map_kd"], f"{where} map_Kd", True) if "map_kd" in maps else None
+    if color_tex is not None and "kd" not in val:
+        kd = [1.0, 1.0, 1.0]  # the texture alone (Blender writes no Kd where a texture feeds the base colour)
     if "pr" in val or "pm" in val:
         mat: dict = {"type": "gltf_pbr", "base_color": kd, "metallic": min(max(scalar("pm", 0.0), 0.0), 1.0)}
         mat["roughness"] = min(max(scalar("pr", 1.0), 0.01), 1.0)
