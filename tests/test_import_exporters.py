@@ -773,8 +773,9 @@ illum 7
 
 def test_an_obj_with_its_mtl_imports_as_blender_wrote_it(tmp_path):
     """`clfarm import` of a Blender OBJ + MTL: one mesh per material (usemtl switching inside an object),
-    Kd/Ks/Ns → blinn_phong with its texture (-s/-o as scale/offset, a Windows backslash path, a space in
-    the name), norm → normal map, a height map dropped (warning), Pr/Pm → gltf_pbr with Ke's emission,
+    Blender's Kd/Ks/Ns/Ka/illum → gltf_pbr as Blender's importer reads them back (roughness 1 − √(Ns/1000)), with its
+    texture (-s/-o as scale/offset, a Windows backslash path, a space in the name), norm → normal map, a height map
+    dropped (warning), Ni ≠ 1.5 dropped (warning), Pr/Pm → gltf_pbr with Ke's emission,
     d < 1 opaque (warning); each part's geometry the brute-force fans of its polygons; rendered."""
     from gltf_builder import png_bytes
 
@@ -793,8 +794,9 @@ def test_an_obj_with_its_mtl_imports_as_blender_wrote_it(tmp_path):
     scene = result.scene
     assert [(s["name"], s["material"]) for s in scene["shapes"]] == [("Material.001", "Material.001"), ("Material.002", "Material.002")]
     first, second = scene["materials"]["Material.001"], scene["materials"]["Material.002"]
-    assert first["type"] == "blinn_phong" and first["exponent"] == 250.0 and first["ks"] == pytest.approx([0.2, 0.5, 0.5])
-    assert first["kd"] == {
+    assert first["type"] == "gltf_pbr" and first["metallic"] == 0.0 and first["roughness"] == pytest.approx(0.5)  # Ns 250
+    assert first["base_color"] == [0.8, 0.2, 0.1]  # (times the texture, as the MTL specification multiplies map_Kd by Kd)
+    assert first["base_color_texture"] == {
         "type": "image",
         "file": "textures/wood grain.png",
         "colorspace": "srgb",
@@ -807,8 +809,7 @@ def test_an_obj_with_its_mtl_imports_as_blender_wrote_it(tmp_path):
     assert sorted(result.warnings) == sorted(
         [
             "model.obj: material 'Material.001': map_Bump (line 15) dropped: a height map (clfarm takes normal maps: 'norm')",
-            "model.obj: material 'Material.001': map_Kd replaces Kd [0.8, 0.2, 0.1] (clfarm's kd texture is not multiplied by a colour)",
-            "model.obj: material 'Material.001': Kd + Ks > 1: Ks lowered to [0.2, 0.5, 0.5] (energy conservation)",
+            "model.obj: material 'Material.001': Ni 1.45 dropped: gltf_pbr's F0 0.04 is an ior of 1.5",
             "model.obj: material 'Material.002': d 0.5 (dissolve) rendered opaque (clfarm has no partial transparency)",
             "model.obj has no camera (OBJ holds none): added one that frames the whole scene",
         ]

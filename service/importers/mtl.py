@@ -3,9 +3,14 @@
 `parse_mtl` reads the statements of an .mtl file as exporters write them (Blender, Maya, 3ds Max, ZBrush,
 MeshLab, Houdini, the PBR extension's ``Pr``/``Pm``/``Ke``); `map_mtl` maps one material:
 
-* ``Pr`` or ``Pm`` (the PBR extension, Blender's exporter writes both) → `gltf_pbr`: base_color ``Kd``,
-  metallic ``Pm`` (0), roughness ``Pr`` (1), ``map_Kd`` its base colour texture (times ``Kd`` where the material
-  gives one, else alone: Blender leaves ``Kd`` out where a texture feeds the base colour);
+* ``Pr`` or ``Pm`` (the PBR extension, Blender's exporter writes both with ``export_pbr_extensions``) → `gltf_pbr`:
+  base_color ``Kd``, metallic ``Pm`` (0), roughness ``Pr`` (1), ``map_Kd`` its base colour texture (times ``Kd``
+  where the material gives one, else alone: Blender leaves ``Kd`` out where a texture feeds the base colour);
+* a file Blender wrote without the PBR extension (its header ``# Blender … MTL File``, the exporter's default) →
+  `gltf_pbr` as Blender's own OBJ importer reads the Principled BSDF back: roughness 1 − √(``Ns``/1000) (Blender
+  writes ``Ns`` = (1 − roughness)² · 1000), metallic ``Ka`` where ``illum`` is 3 (Blender writes ``Ka`` = metallic and
+  illum 3 for a metallic material; ``Ka`` 1 and illum 2 for a dielectric), ``Ks`` (its Specular IOR Level) ≠ 0.5 and
+  ``Ni`` ≠ 1.5 dropped (warning: gltf_pbr's F0 is 0.04);
 * ``illum`` 4, 6, 7 (refraction) → `dielectric` of ior ``Ni`` (1.5; an ior ≤ 1: 1.5, warning);
 * a ``Ks`` above 0 with ``Ns`` (Phong exponent) → `blinn_phong` (kd, ks, exponent max(Ns, 1)), ks scaled
   down where kd + ks > 1 (energy; warning);
@@ -59,12 +64,21 @@ class MtlMaterial:
     values: dict[str, list[float]] = field(default_factory=dict)  # kd, ks, ke, ns, ni, d, tr, pr, pm, illum
     maps: dict[str, MapSpec] = field(default_factory=dict)
     ignored: list[str] = field(default_factory=list)  # statements not mapped
+    writer: str | None = None  # "blender" where the file's header says Blender wrote it (its own Ns/Ka/illum encoding)
+
+
+def _writer(text: str) -> str | None:
+    """``blender`` where the file's first line is Blender's exporter header (``# Blender 5.0.1 MTL File: 'x.blend'``)."""
+    first = text.lstrip("\ufeff").split("\n", 1)[0].strip()
+    words = first.lstrip("#").split()
+    return "blender" if first.startswith("#") and len(words) >= 3 and words[0] == "Blender" and words[2] == "MTL" else None
 
 
 def parse_mtl(text: str) -> dict[str, MtlMaterial]:
     """The materials of an .mtl file by name (a later ``newmtl`` of the same name replaces the earlier)."""
     out: dict[str, MtlMaterial] = {}
     current: MtlMaterial | None = None
+    writer = _writer(text)
     for number, raw in enumerate(text.lstrip("\ufeff").splitlines(), 1):
         line = raw.split("#", 1)[0].strip()
         if not line:
@@ -72,7 +86,7 @@ def parse_mtl(text: str) -> dict[str, MtlMaterial]:
         words = line.split()
         key = words[0].lower()
         if key == "newmtl":
-            current = MtlMaterial(" ".join(words[1:]), number)
+            current = MtlMaterial(" ".join(words[1:]), number, writer=writer)
             out[current.name] = current
         elif current is None:
             continue
@@ -145,6 +159,18 @@ def map_mtl(m: MtlMaterial, where: str, texture) -> Mapped:
             mat["base_color_texture"] = color_tex
         if "map_pr" in maps or "map_pm" in maps:
             warn(f"{where}: map_Pr/map_Pm dropped (clfarm's metallic-roughness texture packs glTF's channels)")
+    elif m.writer == "blender" and illum in (1, 2, 3):
+        # Blender's default export (no PBR extension) encodes its Principled BSDF in the classic statements;
+        # read them back as Blender's OBJ importer does (a Phong lobe of exponent Ns 0 and Ks 0.5 added ~20 %)
+        metallic = sum(rgb("ka", [0.0, 0.0, 0.0])) / 3.0 if illum == 3 else 0.0
+        roughness = 1.0 - min(max(scalar("ns", 0.0), 0.0), 1000.0) ** 0.5 / 1000.0**0.5
+        mat = {"type": "gltf_pbr", "base_color": kd, "metallic": metallic, "roughness": max(roughness, 0.01)}
+        if color_tex is not None:
+            mat["base_color_texture"] = color_tex
+        if abs(scalar("ks", 0.5) - 0.5) > 1e-6 and metallic < 1.0:
+            warn(f"{where}: Ks {scalar('ks', 0.5):g} (Blender's Specular IOR Level) dropped: gltf_pbr's F0 is 0.04 (a level of 0.5)")
+        if abs(scalar("ni", 1.5) - 1.5) > 1e-6 and metallic < 1.0:
+            warn(f"{where}: Ni {scalar('ni', 1.5):g} dropped: gltf_pbr's F0 0.04 is an ior of 1.5")
     elif illum in (4, 6, 7):
         ior = scalar("ni", 1.5)
         if ior <= 1.0:
