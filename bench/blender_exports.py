@@ -15,9 +15,12 @@ Scenes (Blender's Z-up world; each a camera, square 128×128 film):
 * ``lights``: a diffuse floor under a point, a spot, a sun and an area light, one scene each (``lights-point`` …).
 * ``animated``: a cube moved and turned by keyframes (glTF only), rendered at frame 12.
 
+Blender's glTF key times are t = frame / fps, clfarm's frame is 1 + t·fps: the animated scene renders clfarm's frame 13.
+
 Exports: glTF (``.gltf`` + ``.bin``, +Y up), GLB (+Y up, modifiers applied), glTF without +Y up, GLB without
 materials, OBJ + MTL (Blender's defaults: no PBR extension), OBJ + MTL with ``export_pbr_extensions``, PLY (one
-merged mesh, no materials: rendered with the scene's floor colour as a diffuse). OBJ and PLY hold no lights or
+merged mesh, no materials: clfarm renders it in the floor's Principled values as gltf_pbr, Cycles with the floor's
+material on every object, ``material_override``). OBJ and PLY hold no lights or
 camera: their clfarm scene gets Blender's camera (turned into the file's axes) and the importer's white
 environment, and Cycles renders the same Blender scene with its lamps hidden under a white world of strength 1.
 glTF holds the camera and KHR_lights_punctual (``export_cameras``, ``export_lights``: both off by default).
