@@ -259,6 +259,20 @@ def scene_lights(kind: str):
     return build
 
 
+def scene_emissive(bpy, folder: Path) -> None:
+    """A floor and a block lit only by an emitting Principled panel (Emission Color × Strength) above them."""
+    _reset(bpy)
+    _plane(bpy, "Floor", 6.0, _principled(bpy, "floor", (0.8, 0.8, 0.8), roughness=1.0))
+    _cube(bpy, "Block", _principled(bpy, "clay", (0.7, 0.3, 0.2), roughness=1.0), (0.6, 0.4, 0.5))
+    glow = _principled(bpy, "glow", (0.0, 0.0, 0.0), roughness=1.0)
+    p = glow.node_tree.nodes["Principled BSDF"]
+    p.inputs["Emission Color"].default_value = (1.0, 0.9, 0.8, 1.0)
+    p.inputs["Emission Strength"].default_value = 4.0
+    panel = _plane(bpy, "Panel", 1.5, glow)
+    panel.location, panel.rotation_euler = (-0.8, -0.5, 2.2), (math.radians(180), 0.0, 0.0)  # facing down
+    _camera(bpy, (0.0, -5.0, 4.0), (0.0, 0.0, 0.5))
+
+
 def scene_animated(bpy, folder: Path) -> None:
     _reset(bpy)
     floor = _principled(bpy, "floor", (0.8, 0.8, 0.8), roughness=1.0)
@@ -284,6 +298,7 @@ SCENES = {
     "lights-sun": scene_lights("sun"),
     "lights-area": scene_lights("area"),
     "animated": scene_animated,
+    "emissive": scene_emissive,
 }
 
 # (name, format, exporter options)
@@ -519,6 +534,8 @@ def _write_exr(path: Path, img: np.ndarray) -> None:
 def _exports_for(scene: str) -> list[tuple[str, str, dict]]:
     if scene == "animated":
         return [e for e in EXPORTS if e[1] == "gltf"]
+    if scene == "emissive":
+        return [e for e in EXPORTS if e[0] in ("gltf", "obj", "obj-pbr")]
     if scene.startswith("lights-"):
         return [e for e in EXPORTS if e[0] in ("gltf", "glb-apply")]
     return EXPORTS
@@ -545,12 +562,15 @@ def run_scene(bpy, name: str, args) -> list[dict]:
             blender = facts(bpy, apply)
             blender.update(export=label, exporter_options=options, file_axes=_axes(options, fmt).tolist())
             (path.parent / f"{path.name}.facts.json").write_text(json.dumps(blender, indent=1))
-            env, override = fmt != "gltf", ("floor" if fmt == "ply" else None)
+            scene, warnings = clfarm_scene(path, fmt, _axes(options, fmt), blender, args.spp, folder / f"clfarm-{label}")
+            # OBJ and PLY hold no lights: Cycles hides its lamps under the white world clfarm's importer adds (an OBJ
+            # whose MTL emits gets none: then both render the emitters alone)
+            added = any(light["type"] == "environment" for light in scene["lights"])
+            env, override = fmt != "gltf" and added, ("floor" if fmt == "ply" else None)
             ref = ("env" if env else "lit") + ("-floor" if override else "")
             if ref not in refs:
                 refs[ref] = [render_cycles(bpy, folder / f"cycles-{ref}-{s}.exr", args.spp, s, env, override) for s in seeds]
                 _write_exr(folder / f"cycles-{ref}.exr", sum(refs[ref]) / len(seeds))
-            scene, warnings = clfarm_scene(path, fmt, _axes(options, fmt), blender, args.spp, folder / f"clfarm-{label}")
             ours = [render_clfarm(scene, folder / f"clfarm-{label}", s, frame) for s in seeds]
             _write_exr(folder / f"clfarm-{label}.exr", sum(ours) / len(seeds))
             c = compare(ours, refs[ref]) if len(seeds) >= 2 else compare(ours * 2, refs[ref] * 2)

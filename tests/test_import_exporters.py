@@ -794,6 +794,8 @@ def test_an_obj_with_its_mtl_imports_as_blender_wrote_it(tmp_path):
     scene = result.scene
     assert [(s["name"], s["material"]) for s in scene["shapes"]] == [("Material.001", "Material.001"), ("Material.002", "Material.002")]
     first, second = scene["materials"]["Material.001"], scene["materials"]["Material.002"]
+    assert first["type"] == second["type"] == "two_sided"  # (MTL has no sides: both shaded, as diffuse and blinn_phong are)
+    first, second = first["bsdf"], second["bsdf"]
     assert first["type"] == "gltf_pbr" and first["metallic"] == 0.0 and first["roughness"] == pytest.approx(0.5)  # Ns 250
     assert first["base_color"] == [0.8, 0.2, 0.1]  # (times the texture, as the MTL specification multiplies map_Kd by Kd)
     assert first["base_color_texture"] == {
@@ -806,6 +808,7 @@ def test_an_obj_with_its_mtl_imports_as_blender_wrote_it(tmp_path):
     assert first["normal_map"] == {"type": "image", "file": "textures/normal.png", "colorspace": "linear"}
     assert second == {"type": "gltf_pbr", "base_color": [0.9, 0.9, 0.9], "metallic": 1.0, "roughness": 0.35}
     assert scene["shapes"][1]["emission"] == [2.0, 1.0, 0.5]  # (Ke: radiance, Blender's colour × strength)
+    assert scene["shapes"][1]["emission_two_sided"] is True and "emission_two_sided" not in scene["shapes"][0]
     assert sorted(result.warnings) == sorted(
         [
             "model.obj: material 'Material.001': map_Bump (line 15) dropped: a height map (clfarm takes normal maps: 'norm')",

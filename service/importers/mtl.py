@@ -15,7 +15,9 @@ MeshLab, Houdini, the PBR extension's ``Pr``/``Pm``/``Ke``); `map_mtl` maps one 
 * a ``Ks`` above 0 with ``Ns`` (Phong exponent) → `blinn_phong` (kd, ks, exponent max(Ns, 1)), ks scaled
   down where kd + ks > 1 (energy; warning);
 * else → `diffuse` (``Kd``; ``map_Kd`` its reflectance texture);
-* ``Ke`` above 0 → the shape's emission (``map_Ke`` its emission texture), as Blender writes emission;
+* ``Ke`` above 0 → the shape's emission from both sides (``map_Ke`` its emission texture), as Blender writes emission
+  and Cycles renders it;
+* ``gltf_pbr`` is wrapped in ``two_sided`` (MTL has no sidedness; diffuse and blinn_phong shade both sides already);
 * ``norm`` → `normal_map` (tangent space, linear); a ``bump``/``map_Bump`` height map is dropped (warning:
   clfarm takes tangent-space normal maps);
 * ``map_d`` → `opacity` (cut at 0.5; warning); a constant ``d`` < 1 (or ``Tr`` > 0): opaque (warning);
@@ -226,5 +228,7 @@ def map_mtl(m: MtlMaterial, where: str, texture) -> Mapped:
             warn(f"{where}: {key.capitalize()} ({what}) dropped")
     if m.ignored:
         warn(f"{where}: statements not read: {', '.join(m.ignored[:4])}{' …' if len(m.ignored) > 4 else ''}")
-    out.material = mat
+    # MTL says nothing of sides: diffuse and blinn_phong shade both by default, so gltf_pbr (one-sided on its own) is
+    # wrapped to match, as Blender renders its exported meshes (until bench/blender_exports.py a back face was black)
+    out.material = {"type": "two_sided", "bsdf": mat} if mat["type"] == "gltf_pbr" else mat
     return out

@@ -57,6 +57,7 @@ class _ObjImport:
                 shape["material"] = name
                 if mapped.emission is not None:
                     shape["emission"] = mapped.emission
+                    shape["emission_two_sided"] = True  # (MTL has no sides; Cycles emits Blender's Ke from both)
                     if mapped.emission_texture is not None:
                         shape["emission_texture"] = mapped.emission_texture
             if mesh.colors is not None:  # (written into the PLY as linear floats)
