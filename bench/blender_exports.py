@@ -14,6 +14,7 @@ Scenes (Blender's Z-up world; each a camera, square 128×128 film):
   Subdivision Surface modifier (applied on export or not); a sun light.
 * ``lights``: a diffuse floor under a point, a spot, a sun and an area light, one scene each (``lights-point`` …).
 * ``animated``: a cube moved and turned by keyframes (glTF only), rendered at frame 12.
+* ``emissive``: a floor and a block lit only by a panel of Principled emission (glTF, OBJ), seen from behind.
 
 Blender's glTF key times are t = frame / fps, clfarm's frame is 1 + t·fps: the animated scene renders clfarm's frame 13.
 
@@ -385,6 +386,7 @@ def facts(bpy, apply_modifiers: bool) -> dict:
             "metallic": p.inputs["Metallic"].default_value,
             "roughness": p.inputs["Roughness"].default_value,
             "textured": bool(p.inputs["Base Color"].is_linked),
+            "emission": [c * p.inputs["Emission Strength"].default_value for c in list(p.inputs["Emission Color"].default_value)[:3]],
         }
     cam = bs.camera
     camera = None
@@ -658,6 +660,7 @@ TEST_FILES = {
     "lights-sun": ["lights-sun-gltf.gltf", "lights-sun-gltf.bin"],
     "lights-spot": ["lights-spot-gltf.gltf", "lights-spot-gltf.bin"],
     "animated": ["animated-gltf.gltf", "animated-gltf.bin"],
+    "emissive": ["emissive-obj.obj", "emissive-obj.mtl"],
 }
 
 

@@ -220,3 +220,31 @@ def test_a_diffuse_floor_under_blenders_sun_is_the_closed_form(tmp_path):
     inside = floor.copy()
     inside[1:-1, 1:-1] &= floor[:-2, 1:-1] & floor[2:, 1:-1] & floor[1:-1, :-2] & floor[1:-1, 2:]  # away from its edge
     np.testing.assert_allclose(np.median(rgb[inside], axis=0), expected, rtol=2e-3)
+
+
+def test_a_blender_emitting_panel_seen_from_behind_is_its_ke(tmp_path):
+    """Blender's Principled emission (colour × strength) is the MTL's Ke and clfarm's shape emission, from both sides as
+    Cycles renders it: the panel (facing down) alone, seen from Blender's camera above it, is Ke at every pixel inside it
+    (its base colour black, nothing else to reflect). One-sided, as the importer had it, those pixels were black."""
+    from service.scene import validate_scene
+    from worker.assets import AssetSource
+    from worker.render import render_frame
+
+    f = facts("emissive-obj.obj")
+    scene, _, folder = imported("emissive-obj.obj", tmp_path)
+    (glow,) = [s for s in scene["shapes"] if s["material"] == "glow"]
+    ke = np.asarray(f["materials"]["glow"]["emission"])
+    np.testing.assert_allclose(glow["emission"], ke, rtol=1e-6)
+    assert glow["emission_two_sided"] is True and _pbr(scene["materials"]["glow"])["base_color"] == [0.0, 0.0, 0.0]
+    eye, forward, up, fov = _camera_facts("emissive-obj.obj")
+    assert eye[1] > 2.2  # (the camera is above the panel: it sees the back face)
+    scene["shapes"] = [glow]
+    scene["camera"] = {"eye": eye.tolist(), "target": (eye + forward).tolist(), "up": up.tolist(), "fov": fov}
+    scene["film"], scene["integrator"] = {"width": 48, "height": 48}, {"type": "path", "spp": 4, "max_depth": 4}
+    image, _ = render_frame(validate_scene(scene), AssetSource(base_dir=folder))
+    rgb = image.rgba[..., :3].astype(np.float64)
+    inside = rgb.mean(axis=-1) > 0.5 * ke.mean()
+    for _ in range(3):  # three pixels in from its edge: past the pixel filter's reach
+        inside[1:-1, 1:-1] &= inside[:-2, 1:-1] & inside[2:, 1:-1] & inside[1:-1, :-2] & inside[1:-1, 2:]
+    assert inside.sum() >= 20
+    np.testing.assert_allclose(np.median(rgb[inside], axis=0), ke, rtol=1e-3)
