@@ -13,7 +13,7 @@ converting what bench/mitsuba_scene.py converts for Mitsuba:
 * materials: ``diffuse`` (Diffuse BSDF, roughness 0: Lambert), ``conductor`` (Metallic
   BSDF, physical conductor with eta and k per RGB channel, roughness 0), ``mirror``
   (Glossy BSDF, roughness 0, white), ``dielectric`` (Glass BSDF, roughness 0, the ior);
-* the camera (fov on the film's larger side, as ours: ``sensor_fit`` AUTO), the film size,
+* the camera (its vertical angle from our fov and ``fov_axis``: ``sensor_fit`` VERTICAL), the film size,
   a Gaussian pixel filter, and Cycles' path tracer on the CPU with 2 fixed threads, no
   denoising, no adaptive sampling, no clamping, no glossy blur, and ``max_depth - 2``
   bounces of every kind (our max depth counts the camera segment and the emitter hit;
@@ -180,8 +180,11 @@ def build_cycles(scene_path: str | Path, spp: int) -> None:
 
     cam_data = bpy.data.cameras.new("camera")
     cam_data.type = "PERSP"
-    cam_data.sensor_fit = "AUTO"  # the angle spans the larger side, as ours
-    cam_data.angle = math.radians(float(scene.camera.fov or 0.0))  # (perspective: validated present)
+    # the vertical angle, whichever axis our fov spans (fov_axis, by default y: until bench/blender_exports.py the angle
+    # was given to Cycles' AUTO fit, its larger side, so a landscape film saw wider in Cycles than in ours)
+    cam_data.sensor_fit = "VERTICAL"
+    aspect = scene.film.width / scene.film.height
+    cam_data.angle = 2.0 * math.atan(scene.camera.tan_half_fov(aspect))  # (perspective: fov validated present)
     cam_data.clip_start, cam_data.clip_end = float(scene.camera.near), float(scene.camera.far)
     cam = bpy.data.objects.new("camera", cam_data)
     bs.collection.objects.link(cam)

@@ -51,3 +51,22 @@ def test_the_emitter_is_where_ours_is_with_its_radiance_on_its_front_only(tmp_pa
 def test_what_does_not_convert_is_refused_naming_the_field(tmp_path):
     with pytest.raises(Unsupported, match=r"shapes\[0\]\.material\.type"):
         build_cycles(_scene(tmp_path, 0.0, {"type": "rough_plastic"}), 4)
+
+
+@pytest.mark.parametrize("axis", ["y", "x", "larger", "diagonal"])
+def test_the_cycles_camera_spans_our_fov_on_a_landscape_film(tmp_path, axis):
+    """Cycles' view frame has our tangents on both axes, whichever axis fov spans (a 2:1 film: AUTO would put the
+    angle on the width where our default fov_axis y puts it on the height)."""
+    from service.scene import validate_scene
+
+    path = _scene(tmp_path, 0.0)
+    d = json.loads(open(path).read())
+    d["film"], d["camera"]["fov_axis"] = {"width": 32, "height": 16}, axis
+    open(path, "w").write(json.dumps(d))
+    build_cycles(path, 1)
+    bs = bpy.context.scene
+    frame = bs.camera.data.view_frame(scene=bs)
+    tan_x = max(abs(v.x) for v in frame) / abs(frame[0].z)
+    tan_y = max(abs(v.y) for v in frame) / abs(frame[0].z)
+    ty = validate_scene(json.dumps(d)).camera.tan_half_fov(2.0)
+    assert tan_y == pytest.approx(ty, rel=1e-5) and tan_x == pytest.approx(2.0 * ty, rel=1e-5)
