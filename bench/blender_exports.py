@@ -643,6 +643,37 @@ def lambert_lights(bpy, args) -> None:
         print(f"lambert lights-{kind}: means {ratio}, blocks {c['blocks_rel_rms']:.4f} vs noise {c['blocks_noise_rms']:.4f}", flush=True)
 
 
+def principled_probe(bpy, args) -> None:
+    """The material model alone: the lights-sun scene's glTF export rendered by clfarm as imported (gltf_pbr) and with
+    every material a Lambert ``diffuse`` of its base colour, against Cycles' Principled BSDF at Specular IOR Level 0
+    (no specular layer) and 0.5 (Blender's default)."""
+    folder = Path(args.out) / "principled"
+    if folder.exists():
+        shutil.rmtree(folder)
+    folder.mkdir(parents=True)
+    SCENES["lights-sun"](bpy, folder)
+    seeds = list(range(max(args.seeds, 2)))
+    for level in (0.0, 0.5):
+        for mat in bpy.data.materials:
+            mat.node_tree.nodes["Principled BSDF"].inputs["Specular IOR Level"].default_value = level
+        path = export(bpy, f"principled-{level}", "gltf", {"export_format": "GLTF_SEPARATE"}, folder / "files")
+        refs = [render_cycles(bpy, folder / f"cycles-{level}-{s}.exr", args.spp, s, False) for s in seeds]
+        scene, _ = clfarm_scene(path, "gltf", np.eye(3), {}, args.spp, folder / f"clfarm-{level}")
+        for model in ("gltf_pbr", "diffuse"):
+            if model == "diffuse":
+                scene["materials"] = {
+                    name: {"type": "diffuse", "reflectance": _pbr_of(m)["base_color"]} for name, m in scene["materials"].items()
+                }
+            ours = [render_clfarm(scene, folder / f"clfarm-{level}", s, None) for s in seeds]
+            c = compare(ours, refs)
+            ratio = "/".join(f"{r:.4f}" for r in c["means_ratio"])
+            print(f"principled level {level}: clfarm {model} / Cycles means {ratio}", flush=True)
+
+
+def _pbr_of(material: dict) -> dict:
+    return material["bsdf"] if material["type"] == "two_sided" else material
+
+
 TEST_FILES = {
     "basic": [
         "basic-gltf.gltf",
@@ -684,12 +715,16 @@ def main() -> None:
     ap.add_argument("--spp", type=int, default=64)
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--lambert", action="store_true", help="only the lights' check under Lambert materials (lambert_lights)")
+    ap.add_argument("--principled", action="store_true", help="only the material model's probe (principled_probe)")
     ap.add_argument("--write-test-data", default=None, help="copy the files tests/test_import_blender_files.py reads here")
     args = ap.parse_args()
     import bpy
 
     if args.lambert:
         lambert_lights(bpy, args)
+        return
+    if args.principled:
+        principled_probe(bpy, args)
         return
     names = args.only.split(",") if args.only else list(SCENES)
     rows = []
