@@ -144,7 +144,8 @@ def test_mitsuba_spectra_and_blackbody_become_rgb(tmp_path):
 <emitter type="point"><spectrum name="intensity" value="450:2, 650:4"/></emitter>"""
     r = _xml(body, tmp_path)
     sphere = r.scene["shapes"][0]
-    assert sphere["material"]["reflectance"] == pytest.approx(list(reflectance_spectrum_rgb([[400, 0.2], [550, 0.5], [700, 0.9]])))
+    want = reflectance_spectrum_rgb([[400, 0.2], [550, 0.5], [700, 0.9]], zero_outside=True)  # Mitsuba's rule (next test)
+    assert sphere["material"]["reflectance"] == pytest.approx(list(want))
     lam = np.arange(360.0, 831.0)
     y = float(planck(lam, 3000.0) * 1e-9 @ _ybar(lam)) / _ybar(lam).sum()  # Mitsuba's per-nm Planck radiance, its luminance
     assert mitsuba_blackbody_luminance(3000.0) == pytest.approx(y, rel=1e-12)
@@ -159,6 +160,32 @@ def test_mitsuba_spectra_and_blackbody_become_rgb(tmp_path):
         _xml('<emitter type="point"><spectrum name="intensity" value="450:2, 1650:1"/></emitter>', tmp_path)
     with pytest.raises(ImportRefused, match="complex index"):
         _xml('<bsdf type="conductor" id="c"><spectrum name="eta" value="450:2, 650:1"/></bsdf>', tmp_path)
+
+
+def test_a_mitsuba_reflectance_spectrum_is_zero_outside_its_samples(tmp_path):
+    """Mitsuba 3 takes a sampled spectrum as 0 outside its samples (bench/scene_fuzz.py round 9, 9001 and 9032: a
+    450-650 nm reflectance, 0.9 at both ends, rendered 1.04 of Mitsuba's blue with the end values held). Against a
+    0.01 nm brute force under D65 (0 past the ends), and against Mitsuba's own RGB of it where Mitsuba is installed."""
+    from service.scene.spectra import _tables, xyz_to_rgb_matrix
+
+    pairs = [[450, 0.9], [550, 0.1], [650, 0.9]]
+    body = """<bsdf type="diffuse" id="d"><spectrum name="reflectance" value="450:0.9, 550:0.1, 650:0.9"/></bsdf>
+<shape type="sphere"><ref id="d"/></shape><emitter type="constant"/>"""
+    got = np.array(_xml(body, tmp_path).scene["materials"]["d"]["reflectance"])
+    lam, cmfs, d65 = _tables()
+    grid = np.arange(450.0, 650.005, 0.01)
+    w = np.stack([np.interp(grid, lam, cmfs[:, i] * d65) for i in range(3)], 1)
+    m = xyz_to_rgb_matrix()
+    want = (m @ (np.interp(grid, *np.array(pairs).T)[:, None] * w).sum(axis=0) * 0.01) / (m @ (d65 @ cmfs))
+    np.testing.assert_allclose(got, want, rtol=2e-3)
+    assert got[2] < 0.5  # held ends: 0.88
+    try:
+        import mitsuba as mi
+    except ImportError:
+        return
+    mi.set_variant("scalar_rgb")
+    theirs = mi.traverse(mi.load_string(f'<scene version="3.0.0">{body.split(chr(10))[0]}</scene>'))["d.reflectance.value"]
+    np.testing.assert_allclose(got, np.array(theirs), rtol=8e-3)  # Mitsuba's own 1000-step sum: within 0.6 %
 
 
 def _ybar(lam):

@@ -97,3 +97,37 @@ def test_chromaticities_are_read_back_from_the_exr(tmp_path):
     _, attrs = read_exr(tmp_path / "f.exr")
     np.testing.assert_allclose(attrs["chromaticities"], [0.64, 0.33, 0.30, 0.60, 0.15, 0.06, 0.3127, 0.3290], atol=1e-6)
     assert "sRGB" in attrs["clfarm:colorspace"]
+
+
+def _brute_force_xyz(pairs, light=None, step=0.002):
+    """∫S·light·(x̄, ȳ, z̄)dλ on a 0.002 nm grid (the tables interpolated linearly), S 0 outside its samples."""
+    lam, cmfs, d65 = spectra._tables()
+    a = np.asarray(pairs, np.float64)
+    grid = np.arange(a[0, 0], a[-1, 0] + step / 2, step)
+    w = np.stack([np.interp(grid, lam, cmfs[:, i] * (d65 if light == "d65" else 1.0)) for i in range(3)], 1)
+    return (np.interp(grid, a[:, 0], a[:, 1])[:, None] * w).sum(axis=0) * step
+
+
+def test_a_sampled_spectrum_ends_where_its_samples_do():
+    """A spectrum of 1 over 450-650 nm, where z̄ is 1.7 at 450: against a 0.002 nm brute force. Before, the plain 1 nm
+    sum counted half a nanometre past each end: blue 2.6 % high (bench/scene_fuzz.py round 9)."""
+    lam, cmfs, _ = spectra._tables()
+    m = spectra.xyz_to_rgb_matrix()
+    for pairs in ([[450, 1.0], [650, 1.0]], [[450, 0.9], [550, 0.1], [650, 0.9]], [[420.5, 0.3], [680.25, 2.0]]):
+        want = m @ (_brute_force_xyz(pairs) / np.trapezoid(cmfs[:, 1], lam))
+        np.testing.assert_allclose(spectra.emission_spectrum_rgb(pairs), want, rtol=2e-4)
+
+
+def test_a_reflectance_spectrum_zero_outside_its_samples_is_mitsubas_rule():
+    """``zero_outside`` (the Mitsuba importer's): 0 past 450 and 650 nm, not the end values held; against the brute
+    force under D65, and clfarm's own rule (held) stays bluer and redder."""
+    lam, _, d65 = spectra._tables()
+    m = spectra.xyz_to_rgb_matrix()
+    pairs = [[450, 0.9], [550, 0.1], [650, 0.9]]
+    white = m @ (np.stack([np.trapezoid(spectra._tables()[1][:, i] * d65, lam) for i in range(3)]))
+    want = (m @ _brute_force_xyz(pairs, "d65")) / white
+    got = np.array(spectra.reflectance_spectrum_rgb(pairs, zero_outside=True))
+    np.testing.assert_allclose(got, want, rtol=5e-4)
+    held = np.array(spectra.reflectance_spectrum_rgb(pairs))
+    assert held[2] > 1.5 * got[2] and held[0] > 1.1 * got[0]
+    assert spectra.reflectance_spectrum_rgb([[360, 1.0], [830, 1.0]], zero_outside=True) == pytest.approx((1.0, 1.0, 1.0), abs=1e-12)

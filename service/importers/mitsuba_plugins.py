@@ -121,7 +121,10 @@ def _spectrum_rgb(obj: Obj, name: str, value: Spectrum, ctx: Context | None) -> 
         elif name in EMISSIVE:
             out = emission_spectrum_rgb(value.samples)
         else:
-            out = reflectance_spectrum_rgb(value.samples)
+            # Mitsuba 3.9.1 takes a sampled spectrum as 0 outside its samples (its RGB variants' conversion skips those
+            # wavelengths, its spectral ones' irregular spectrum is 0 there): a reflectance of 450-650 nm is no bluer
+            # for its 0.9 at 450 (bench/scene_fuzz.py round 9, 9001: clfarm's held ends 1.04 of Mitsuba's blue)
+            out = reflectance_spectrum_rgb(value.samples, zero_outside=True)
     except ValueError as e:
         raise ImportRefused(f"{where}: {e}") from None
     if ctx is not None:

@@ -19,8 +19,13 @@ four decimals).
 * **Reflectance** (every ``Albedo``: diffuse reflectance, Blinn-Phong kd and ks,
   mirror reflectance, tints, checker colours): ``{"spectrum": [[λ, ρ], ...]}``
   with 0 <= ρ <= 1, interpolated linearly (the end values held outside the
-  samples), lit by D65: XYZ = ∫ρ·D65·(x̄, ȳ, z̄)dλ / ∫D65·ȳ dλ, and the RGB divided
-  by white's (so ρ = 1 everywhere is exactly (1, 1, 1)).
+  samples; the Mitsuba importer's ``zero_outside``: 0 there, as Mitsuba 3 takes
+  its spectra), lit by D65: XYZ = ∫ρ·D65·(x̄, ȳ, z̄)dλ / ∫D65·ȳ dλ, and the RGB
+  divided by white's (so ρ = 1 everywhere is exactly (1, 1, 1)).
+
+Both integrals are taken by the trapezoid rule on the table's 1 nm points and
+the samples' own wavelengths (`_sampled_xyz`), so a spectrum's span ends where
+its samples do.
 
 The rule for colours outside the sRGB gamut: negative components become 0,
 and a reflectance's components above 1 become 1 (clamped), so every RGB
@@ -111,23 +116,40 @@ def check_samples(samples, upper: float | None) -> np.ndarray:
     return a
 
 
+def _sampled_xyz(a: np.ndarray, light: np.ndarray, zero_outside: bool) -> np.ndarray:
+    """∫S·light·(x̄, ȳ, z̄)dλ of the linearly interpolated samples ``a``, by the trapezoid rule on the table's 1 nm
+    points and the samples' own wavelengths, over the samples' span where S is 0 outside them (else the table's, the end
+    values held). The table's plain 1 nm sum counted each end of a span as half a nanometre wider: a spectrum that
+    ends where the matching functions are large came out 2.6 % too blue (450-650 nm; bench/scene_fuzz.py round 9)."""
+    lam, cmfs, _ = _tables()
+    lo, hi = (max(a[0, 0], lam[0]), min(a[-1, 0], lam[-1])) if zero_outside else (lam[0], lam[-1])
+    if not lo < hi:
+        return np.zeros(3)
+    grid = np.union1d(lam[(lam > lo) & (lam < hi)], np.concatenate([[lo, hi], a[(a[:, 0] > lo) & (a[:, 0] < hi), 0]]))
+    weights = np.stack([np.interp(grid, lam, cmfs[:, i] * light) for i in range(3)], axis=1)
+    f = np.interp(grid, a[:, 0], a[:, 1])[:, None] * weights
+    return (0.5 * (f[1:] + f[:-1]) * np.diff(grid)[:, None]).sum(axis=0)
+
+
 def emission_spectrum_rgb(samples, scale: float = 1.0) -> tuple[float, float, float]:
     """Linear sRGB of sampled spectral radiance (0 outside the samples); a constant 1 has luminance 1."""
     a = check_samples(samples, None)
     lam, cmfs, _ = _tables()
-    s = np.interp(lam, a[:, 0], a[:, 1], left=0.0, right=0.0)
-    xyz = _spectrum_xyz(s) / cmfs[:, 1].sum()
+    ones = np.ones_like(lam)
+    luminance_of_one = _sampled_xyz(np.array([[lam[0], 1.0], [lam[-1], 1.0]]), ones, zero_outside=True)[1]
+    xyz = _sampled_xyz(a, ones, zero_outside=True) / luminance_of_one
     return _clamp(scale * xyz_to_rgb_matrix() @ xyz, None)
 
 
-def reflectance_spectrum_rgb(samples) -> tuple[float, float, float]:
-    """Linear sRGB of a reflectance spectrum under D65, white-balanced so 1 → (1, 1, 1); clamped to [0, 1]."""
+def reflectance_spectrum_rgb(samples, zero_outside: bool = False) -> tuple[float, float, float]:
+    """Linear sRGB of a reflectance spectrum under D65, white-balanced so 1 → (1, 1, 1); clamped to [0, 1].
+    ``zero_outside``: the reflectance is 0 outside the samples (Mitsuba 3's rule for its sampled spectra), not the end
+    values held (clfarm's)."""
     a = check_samples(samples, 1.0)
     lam, _, d65 = _tables()
-    rho = np.interp(lam, a[:, 0], a[:, 1])
     m = xyz_to_rgb_matrix()
-    white = m @ _spectrum_xyz(d65)
-    return _clamp((m @ _spectrum_xyz(rho * d65)) / white, 1.0)
+    white = m @ _sampled_xyz(np.array([[lam[0], 1.0], [lam[-1], 1.0]]), d65, zero_outside=False)
+    return _clamp((m @ _sampled_xyz(a, d65, zero_outside)) / white, 1.0)
 
 
 def _clamp(rgb: np.ndarray, upper: float | None) -> tuple[float, float, float]:
