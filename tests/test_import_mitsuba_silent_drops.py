@@ -146,3 +146,37 @@ def test_mitsubas_direct_integrator_counts_a_point_light_emitter_samples_times(t
         means[n] = float(np.array(mi.render(mi.load_file(str(tmp_path / "floor.xml"))))[..., :3].mean())
     np.testing.assert_allclose(means[1], FLOOR_RADIANCE, rtol=2e-3)
     np.testing.assert_allclose(means[2] / means[1], 2.0, rtol=1e-3)
+
+
+def test_a_box_filters_radius_which_mitsuba_refuses_warns_and_renders_mitsubas_half_pixel(tmp_path):
+    """Mitsuba 3.9.1's box filter has no radius (it refuses the scene: "unreferenced property"); the importer read it
+    and rendered a wider box (bench/scene_fuzz.py round 9). Now: one warning naming the filter, and Mitsuba's 0.5."""
+    body = SENSOR.replace('<rfilter type="box"/>', '<rfilter type="box"><float name="radius" value="1.5"/></rfilter>').format(extra="")
+    result = _import(body, tmp_path)
+    assert result.scene["film"]["filter"] == {"type": "box", "radius": 0.5}
+    box = [w for w in result.warnings if "box" in w and "'radius'" in w]
+    assert len(box) == 1 and "has no radius" in box[0] and "s.xml line" in box[0]
+    assert _unread(result) == []
+    try:
+        import mitsuba as mi
+    except ImportError:
+        return
+    mi.set_variant("scalar_rgb")
+    with pytest.raises(RuntimeError, match="unreferenced property"):
+        mi.load_dict({"type": "box", "radius": 1.5})
+
+
+def test_a_top_level_texture_no_ref_names_warns_once_not_per_property(tmp_path):
+    """A top-level texture that no <ref> names is read by nothing (Mitsuba ignores it too): one note, not "'color0' is
+    not read ... the image is rendered without it" for each property (bench/scene_fuzz.py round 9); a named one is read."""
+    checks = (
+        '<texture type="checkerboard" id="{id}"><rgb name="color0" value="0.2"/><rgb name="color1" value="0.7"/>'
+        '<transform name="to_uv"><scale x="3" y="3"/></transform></texture>'
+    )
+    body = SENSOR.format(extra="") + checks.format(id="unused") + checks.format(id="used")
+    body += '<shape type="rectangle"><bsdf type="diffuse"><ref name="reflectance" id="used"/></bsdf></shape>'
+    result = _import(body, tmp_path)
+    assert _unread(result) == []
+    notes = [w for w in result.warnings if "no <ref> names this texture" in w]
+    assert len(notes) == 1 and 'id="unused"' in notes[0]
+    assert result.scene["shapes"][0]["material"]["reflectance"]["color0"] == [0.2, 0.2, 0.2]

@@ -768,6 +768,13 @@ def unread_properties(objects: list[Obj], ctx) -> None:
     Mitsuba refuses a property it does not know, and uses one it knows; either way clfarm's image drops it, and the
     warning names the plugin and the field (bench/scene_fuzz.py round 6: principal_point_offset_x was dropped silently)."""
     seen: set[int] = set()
+    referenced = {id(child) for obj in _all_objects(objects) for _, child in obj.children}
+    for obj in objects:
+        if obj.tag == "texture" and id(obj) not in referenced:
+            # a top-level texture no <ref> names: nothing reads it, in Mitsuba either; one note, not one per property
+            # (bench/scene_fuzz.py round 9 warned "'color0' is not read ... the image is rendered without it")
+            seen.add(id(obj))
+            ctx.warn(obj, "no <ref> names this texture: unused (Mitsuba ignores it too)")
     todo = list(objects)
     while todo:
         obj = todo.pop()
@@ -778,6 +785,18 @@ def unread_properties(objects: list[Obj], ctx) -> None:
         for name in obj.props:
             if name not in obj.used and name not in HARMLESS.get(obj.tag, ()):
                 ctx.warn(obj, f"'{name}' is not read by the importer: dropped (the image is rendered without it)")
+
+
+def _all_objects(objects: list[Obj]) -> list[Obj]:
+    """Every object of the scene's tree (the top-level ones and all they hold, each once)."""
+    out: dict[int, Obj] = {}
+    todo = list(objects)
+    while todo:
+        obj = todo.pop()
+        if id(obj) not in out:
+            out[id(obj)] = obj
+            todo.extend(child for _, child in obj.children)
+    return list(out.values())
 
 
 def _surface_of(material, materials: dict) -> dict:

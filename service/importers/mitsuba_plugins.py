@@ -472,7 +472,14 @@ def rfilter(obj: Obj | None, ctx: Context) -> dict:
         return {"type": "gaussian", "sigma": 0.5, "radius": 2.0}  # hdrfilm's default: gaussian, stddev 0.5
     t = obj.type
     if t == "box":
-        return {"type": "box", "radius": obj.number("radius", 0.5)}
+        if "radius" in obj.props:  # read here so that the unread-property warning does not repeat this one
+            obj.get("radius")
+            ctx.warn(
+                obj,
+                "'radius' dropped: Mitsuba 3.9.1's box filter has no radius (it refuses the scene; its box reaches 0.5 "
+                "pixels each way), rendered with 0.5",
+            )
+        return {"type": "box", "radius": 0.5}
     if t == "tent":
         return {"type": "tent", "radius": obj.number("radius", 1.0)}
     if t == "gaussian":
