@@ -39,7 +39,21 @@ a third of the conductors Mitsuba's default (no material: a mirror), a bitmap or
 on uv shapes, the PLY's diffuse its float vertex colours (a ``mesh_attribute``), one shape in ten no BSDF; textured
 radiance (a bitmap, scaled or not, or a checkerboard of colours <= 1) on emitting objects and some overhead panels,
 spots without a beam_width (Mitsuba's 3/4 of the cutoff); two in five integrators ``direct`` (emitter_samples /
-bsdf_samples in a third); no masks. ``--only 3,7`` reruns scenes by index.
+bsdf_samples in a third); no masks. The ninth (9000+; its notes begin ``r9:`` or ``spec:``; counts over 9000-9159):
+the XML's own structure: the emitters in an included lights.xml (68 of 160 scenes; 35 with the last one in more.xml,
+included from lights.xml), the floor in an included floor.xml with its colour a ``$floor_colour`` of a ``<default>``
+(28), ``sample_count`` as ``$spp`` (76), a top-level checkerboard by id that diffuse reflectances ``<ref>`` (40 %;
+referenced in 10), the shared BSDF by ``<ref>`` inside a ``twosided`` (29); sampled spectra (``wavelength:value``, 3-6
+pairs over 400-700, 380-780, 360-830, 450-650 or 420-680 nm; 89 scenes): on diffuse reflectances (10), plastic bases
+(6), specular_reflectance tints (21), area radiance (51), point intensity (25; one number in 3 of 10), constant
+radiance; textured alphas on cubes (11 cubes: Mitsuba's cube mesh) and on twosided back roughconductors (15), textured
+plastic bases on cubes (7); the UV ball as a PLY (41 scenes: ASCII or binary little-endian, with or without normals,
+float vertex colours) and as an OBJ of quads (35 % of OBJs); envmaps as Radiance .hdr (21) and with a translation
+after the turn (16); a tent's radius, lanczos' lobes, a gaussian's stddev 0.25-0.8 (69), pixel_format rgb/rgba and
+component_format float16 (51), far_clip past everything (30 %); ``<integrator type="path"/>`` or ``direct`` with
+Mitsuba's defaults (17). Not drawn: a box's radius (Mitsuba refuses it), no integrator (Mitsuba's mi.render refuses
+the scene), blackbody spectra (Mitsuba's RGB variants refuse them), masks and normal maps (documented differences).
+``--only 3,7`` reruns scenes by index.
 """
 
 from __future__ import annotations
@@ -78,6 +92,9 @@ class Draft:
     sixth: bool = False  # and the sixth's (seeds from 6000): masks, lights inside glass, edge-on emitters, samplers, filters, ...
     seventh: bool = False  # and the seventh's (seeds from 7000): bitmap roughness and radiance, a sun spot, narrow spots, shifts
     eighth: bool = False  # and the eighth's (seeds from 8000): mirrored/sheared/matrix transforms, crops, focal lengths, direct, ...
+    ninth: bool = False  # and the ninth's (seeds from 9000): includes, shared textures, spectra, ball PLYs, quads, filter radii, ...
+    defaults: dict[str, str] = field(default_factory=dict)  # the ninth round's <default>s besides seed ($name in the XML)
+    shared_texture: bool = False  # the ninth round's top-level checkerboard, referenced by id from several BSDFs
     eye: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the camera's origin (the sixth round's edge-on emitters face across it)
     notes: list[str] = field(default_factory=list)
 
@@ -97,6 +114,17 @@ def _rgb(v) -> str:
 
 def _colour(d: Draft, lo: float = 0.1, hi: float = 0.9) -> str:
     return _rgb([d.u(lo, hi) for _ in range(3)])
+
+
+def spectrum(d: Draft, name: str, lo: float, hi: float) -> str:
+    """The ninth round's sampled spectrum (Mitsuba's ``wavelength:value`` pairs, 3-6 evenly spaced), over one of five
+    ranges: the visible (400-700, 380-780), the matching functions' whole table (360-830) or a narrower band (450-650,
+    420-680: Mitsuba takes a spectrum as 0 outside its samples)."""
+    a, b = d.pick(((400, 700), (380, 780), (360, 830), (450, 650), (420, 680)))
+    n = int(d.rng.integers(3, 7))
+    pairs = ", ".join(f"{a + (b - a) * k / (n - 1):.0f}:{d.u(lo, hi):.4g}" for k in range(n))
+    d.notes.append(f"spec:{name}{a}-{b}")
+    return f'<spectrum name="{name}" value="{pairs}"/>'
 
 
 # ---------------------------------------------------------------- side files
@@ -141,6 +169,60 @@ def uv_sphere_obj(n_u: int = 16, n_v: int = 8, style: str = "plain") -> str:
                 t = t[::-1] if style == "reversed" else t
                 faces.append("f " + " ".join(corner(k) for k in t))
     return "\n".join(lines + faces) + "\n"
+
+
+def _ball(n_u: int = 16, n_v: int = 8):
+    """The UV sphere of `uv_sphere_obj`: positions, uvs and the rows of its (i, j) grid."""
+    pos, uvs = [], []
+    for j in range(n_v + 1):
+        theta = math.pi * j / n_v
+        for i in range(n_u + 1):
+            phi = 2 * math.pi * i / n_u
+            pos.append((math.sin(theta) * math.cos(phi), math.cos(theta), math.sin(theta) * math.sin(phi)))
+            uvs.append((i / n_u, 1 - j / n_v))
+    return pos, uvs
+
+
+def ball_ply(binary: bool, normals: bool, colours: np.random.Generator) -> bytes:
+    """The ninth round's smooth PLY: `uv_sphere_obj`'s sphere (16×8, the same triangles and uvs), with or without
+    vertex normals (Mitsuba smooths a normal-less PLY), float vertex colours, ASCII or binary little-endian."""
+    pos, uvs = _ball()
+    n_u, n_v = 16, 8
+    tris = []
+    for j in range(n_v):
+        for i in range(n_u):
+            a = j * (n_u + 1) + i
+            b, c, e = a + 1, a + n_u + 1, a + n_u + 2
+            tris += ([(a, b, c)] if j > 0 else []) + ([(b, e, c)] if j < n_v - 1 else [])
+    names = ["x", "y", "z"] + (["nx", "ny", "nz"] if normals else []) + ["u", "v", "red", "green", "blue"]
+    rows = [(*p, *(p if normals else ()), *uv, *colours.uniform(0.05, 0.95, 3)) for p, uv in zip(pos, uvs, strict=True)]
+    head = (
+        f"ply\nformat {'binary_little_endian' if binary else 'ascii'} 1.0\nelement vertex {len(rows)}\n"
+        + "".join(f"property float {n}\n" for n in names)
+        + f"element face {len(tris)}\nproperty list uchar int vertex_indices\nend_header\n"
+    )
+    if not binary:
+        body = "".join(" ".join(f"{c:.6f}" for c in r) + "\n" for r in rows) + "".join(f"3 {a} {b} {c}\n" for a, b, c in tris)
+        return (head + body).encode()
+    verts = np.asarray(rows, "<f4").tobytes()
+    faces = b"".join(np.uint8(3).tobytes() + np.asarray(t, "<i4").tobytes() for t in tris)
+    return head.encode() + verts + faces
+
+
+def quad_ball_obj() -> str:
+    """The ninth round's OBJ of polygons: `uv_sphere_obj`'s sphere with each band's two triangles one quad (a, b, e, c;
+    the loaders fan-triangulate it along the other diagonal), the poles' rows triangles, normals and uvs per vertex."""
+    pos, uvs = _ball()
+    n_u, n_v = 16, 8
+    lines = ["v {:.6f} {:.6f} {:.6f}".format(*p) for p in pos] + [f"vt {u:.6f} {v:.6f}" for u, v in uvs]
+    lines += ["vn {:.6f} {:.6f} {:.6f}".format(*p) for p in pos]
+    for j in range(n_v):
+        for i in range(n_u):
+            a = j * (n_u + 1) + i
+            b, c, e = a + 1, a + n_u + 1, a + n_u + 2
+            ring = (b, e, c) if j == 0 else (a, b, c) if j == n_v - 1 else (a, b, e, c)
+            lines.append("f " + " ".join(f"{k + 1}/{k + 1}/{k + 1}" for k in ring))
+    return "\n".join(lines) + "\n"
 
 
 def prism_ply(colours: np.random.Generator | None = None) -> str:
@@ -327,7 +409,8 @@ def rough(d: Draft, shape: str, textured: bool = True, anisotropic: bool = False
             f'<string name="distribution" value="{dist}"/><float name="alpha_u" value="{d.u(0.05, 0.2):.3g}"/>'
             f'<float name="alpha_v" value="{d.u(0.3, 0.6):.3g}"/>'
         )
-    if d.seventh and shape in UV_SHAPES and textured and d.chance(0.6):  # a bitmap alpha (exact with nearest; bilinear warns)
+    uv = shape in UV_SHAPES or (d.ninth and shape == "cube")  # the ninth round: a cube's textured alpha (Mitsuba's cube mesh)
+    if d.seventh and uv and textured and d.chance(0.6):  # a bitmap alpha (exact with nearest; bilinear warns)
         d.files["rough.png"] = roughness_image(d.rng)
         filt = d.pick(("nearest", "nearest", "bilinear"))
         raw = d.pick(("true", "false"))
@@ -336,7 +419,7 @@ def rough(d: Draft, shape: str, textured: bool = True, anisotropic: bool = False
             f'<string name="filter_type" value="{filt}"/><transform name="to_uv"><scale x="{d.u(1, 2):.3g}"/></transform></texture>'
         )
         d.notes.append(f"alpha-bitmap({filt}{'/raw' if raw == 'true' else ''})")
-    elif d.wide and shape in UV_SHAPES and d.chance(0.2) and textured:  # a checkerboard alpha (docs/import.md: exact)
+    elif d.wide and uv and d.chance(0.2) and textured:  # a checkerboard alpha (docs/import.md: exact)
         a0, a1 = d.u(0.05, 0.2), d.u(0.3, 0.6)
         alpha = (
             f'<texture type="checkerboard" name="alpha"><rgb name="color0" value="{a0:.3g}"/><rgb name="color1" value="{a1:.3g}"/>'
@@ -349,6 +432,8 @@ def rough(d: Draft, shape: str, textured: bool = True, anisotropic: bool = False
 
 
 def tint(d: Draft, name: str) -> str:
+    if d.ninth and d.chance(0.1):
+        return spectrum(d, name, 0.5, 1.0)
     return f'<rgb name="{name}" value="{_colour(d, 0.5, 1.0)}"/>' if d.wide and d.chance(0.3) else ""
 
 
@@ -374,6 +459,11 @@ def bsdf(d: Draft, shape: str) -> str:
             tag = d.pick(("float", "spectrum"))
             refl = f'<{tag} name="reflectance" value="{d.u(0.1, 0.9):.3g}"/>'
             d.notes.append(f"mat:{tag}-reflectance")
+        if d.ninth and "texture" not in refl and d.chance(0.3):  # a sampled spectrum
+            refl = spectrum(d, "reflectance", 0.05, 0.95)
+        if d.ninth and d.shared_texture and (shape in UV_SHAPES or shape == "cube") and d.chance(0.7):
+            refl = '<ref name="reflectance" id="checks"/>'  # the top-level checkerboard, shared
+            d.notes.append("r9:texture-ref")
         if d.eighth and shape == "ply" and d.chance(0.5):  # Mitsuba's mesh_attribute vertex_color (float colours)
             refl = '<texture type="mesh_attribute" name="reflectance"><string name="name" value="vertex_color"/></texture>'
             d.notes.append("mat:vertex-colours")
@@ -397,9 +487,11 @@ def bsdf(d: Draft, shape: str) -> str:
         nl = str(d.chance(0.3)).lower()
         extra = rough(d, shape, textured=False) if kind == "roughplastic" else ""
         base = f'<rgb name="diffuse_reflectance" value="{_colour(d)}"/>'
-        if d.eighth and shape in UV_SHAPES and d.chance(0.5):  # a bitmap or checkerboard base under the coat
+        if d.eighth and (shape in UV_SHAPES or (d.ninth and shape == "cube")) and d.chance(0.5):  # a textured base under the coat
             base = texture(d, "diffuse_reflectance")
             d.notes.append(f"mat:{kind}-texture")
+        elif d.ninth and d.chance(0.2):
+            base = spectrum(d, "diffuse_reflectance", 0.05, 0.95)
         body = (
             f'<bsdf type="{kind}">{base}' f'<boolean name="nonlinear" value="{nl}"/>{ior(d)}{extra}{tint(d, "specular_reflectance")}</bsdf>'
         )
@@ -531,7 +623,7 @@ def face_bsdf(d: Draft, shape: str, kind: str) -> str:
     if kind == "conductor":
         return f'<bsdf type="conductor">{metal(d)}{tint(d, "specular_reflectance")}</bsdf>'
     if kind == "roughconductor":
-        return f'<bsdf type="roughconductor">{metal(d)}{rough(d, shape, textured=False, anisotropic=True)}</bsdf>'
+        return f'<bsdf type="roughconductor">{metal(d)}{rough(d, shape, textured=d.ninth, anisotropic=True)}</bsdf>'
     extra = rough(d, shape, textured=False) if kind == "roughplastic" else ""
     return f'<bsdf type="{kind}"><rgb name="diffuse_reflectance" value="{_colour(d)}"/>{ior(d)}{extra}</bsdf>'
 
@@ -541,15 +633,23 @@ def shape(d: Draft, centre: tuple[float, float, float], size: float) -> str:
     head = {"obj": '<string name="filename" value="ball.obj"/>', "ply": '<string name="filename" value="prism.ply"/>'}
     if kind == "obj":
         style = d.pick(("plain", "nonormals", "nonormals", "crossed", "reversed")) if d.widest else "plain"
+        if d.ninth and d.chance(0.35):  # the ninth round: quads (polygons the loaders triangulate)
+            style = "quads"
         name = "ball.obj" if style == "plain" else f"ball_{style}.obj"
-        d.files[name] = uv_sphere_obj(style=style).encode()
+        d.files[name] = (uv_sphere_obj(style=style) if style != "quads" else quad_ball_obj()).encode()
         head["obj"] = f'<string name="filename" value="{name}"/>'
         if style == "nonormals" and d.chance(0.6):
             head["obj"] += '<boolean name="face_normals" value="true"/>'
             style += "+face_normals"
         if style != "plain":
             d.notes.append(f"obj:{style}")
-    if kind == "ply":  # the eighth round's with vertex colours (read only by a mesh_attribute reflectance)
+    if kind == "ply" and d.ninth and d.chance(0.5):  # the ninth round's smooth ball as a PLY (binary or not, normals or not)
+        binary, normals = d.chance(0.5), d.chance(0.6)
+        name = f"ball_{'bin' if binary else 'ascii'}{'' if normals else '_nonormals'}.ply"
+        d.files[name] = ball_ply(binary, normals, d.rng)
+        head["ply"] = f'<string name="filename" value="{name}"/>'
+        d.notes.append(f"r9:ply-ball({'binary' if binary else 'ascii'}{'' if normals else ',no-normals'})")
+    elif kind == "ply":  # the eighth round's with vertex colours (read only by a mesh_attribute reflectance)
         d.files["prism.ply"] = prism_ply(colours=d.rng if d.eighth else None).encode()
     flippable = ("rectangle", "disk") if not d.wide else ("rectangle", "disk", "cube", "obj", "ply", "sphere")
     flip = '<boolean name="flip_normals" value="true"/>' if kind in flippable and d.chance(0.2) else ""
@@ -564,11 +664,16 @@ def shape(d: Draft, centre: tuple[float, float, float], size: float) -> str:
     if d.wide and d.chance(0.25 if d.fifth else 0.15):  # the object emits too (an area emitter on it)
         glow = f'<emitter type="area"><rgb name="radiance" value="{_colour(d, 0.5, 3)}"/></emitter>'
         d.notes.append(f"{kind}:emits")
+        if d.ninth and d.chance(0.25):  # a sampled-spectrum radiance
+            glow = f'<emitter type="area">{spectrum(d, "radiance", 0.5, 3)}</emitter>'
         if d.eighth and kind != "sphere" and d.chance(0.6):  # a textured radiance on the object (round 7: overhead only)
             glow = f'<emitter type="area">{textured_radiance(d)}</emitter>'
     material = '<ref id="shared"/>' if d.wider and "shared" in d.files and d.chance(0.5) else None
     if material:
         d.notes.append(f"{kind}:shared")
+        if d.ninth and d.chance(0.3):  # the shared BSDF by reference inside a twosided
+            material = f'<bsdf type="twosided">{material}</bsdf>'
+            d.notes.append("r9:twosided-ref")
     return f'<shape type="{kind}">{head.get(kind, "")}{flip}{place}{material or bsdf(d, kind)}{glow}</shape>'
 
 
@@ -618,6 +723,8 @@ def emitter(d: Draft, kind: str) -> str:
         if d.eighth and d.chance(0.4):  # a checkerboard (or scaled bitmap) radiance, colours <= 1: a larger, nearer panel
             radiance = textured_radiance(d)
             w, h, y = w * 1.5, h * 1.5, d.u(2.2, 3)
+        elif d.ninth and d.chance(0.25):  # a sampled-spectrum radiance of about the RGB's level
+            radiance = spectrum(d, "radiance", 0.5 * r, 1.2 * r)
         return (
             f'<shape type="rectangle"><transform name="to_world"><scale x="{w:.3g}" y="{h:.3g}"/>'
             f'<rotate x="1" angle="90"/><translate x="{x:.3g}" y="{y:.3g}" z="{z:.3g}"/></transform>'
@@ -629,7 +736,10 @@ def emitter(d: Draft, kind: str) -> str:
         where = f'<point name="position" x="{p[0]:.3g}" y="{p[1]:.3g}" z="{p[2]:.3g}"/>'
         if d.wider and d.chance(0.5):
             where = f'<transform name="to_world"><translate x="{p[0]:.3g}" y="{p[1]:.3g}" z="{p[2]:.3g}"/></transform>'
-        return f'<emitter type="point">{where}' f'<rgb name="intensity" value="{_rgb([i * d.u(0.7, 1) for _ in range(3)])}"/></emitter>'
+        value = f'<rgb name="intensity" value="{_rgb([i * d.u(0.7, 1) for _ in range(3)])}"/>'
+        if d.ninth and d.chance(0.3):  # a sampled spectrum, or one number as a spectrum
+            value = spectrum(d, "intensity", 0.5 * i, 1.2 * i) if d.chance(0.7) else f'<spectrum name="intensity" value="{i:.4g}"/>'
+        return f'<emitter type="point">{where}{value}</emitter>'
     if kind == "spot":
         p = (d.u(-3, 3), d.u(2.5, 4.5), d.u(-3, 3))
         cut = d.u(20, 45) if not (d.seventh and d.chance(0.6)) else d.u(2, 8)  # the seventh round: narrow spots
@@ -654,9 +764,15 @@ def emitter(d: Draft, kind: str) -> str:
             way = f'<transform name="to_world"><lookat origin="0, 0, 0" target="{_rgb(v)}" up="0, 1, 0"/></transform>'
         return f'<emitter type="directional">{way}' f'<rgb name="irradiance" value="{_rgb([d.u(1, 3) * scale] * 3)}"/></emitter>'
     if kind == "constant":
-        return f'<emitter type="constant"><rgb name="radiance" value="{_colour(d, 0.2, 0.8)}"/></emitter>'
+        value = f'<rgb name="radiance" value="{_colour(d, 0.2, 0.8)}"/>'
+        if d.ninth and d.chance(0.3):
+            value = spectrum(d, "radiance", 0.2, 0.8)
+        return f'<emitter type="constant">{value}</emitter>'
     sun = d.seventh and d.chance(0.7)
-    d.files["sky.exr"] = sky_image(d.rng, sun)
+    sky = "sky.hdr" if d.ninth and d.chance(0.4) else "sky.exr"  # the ninth round: Radiance RGBE too
+    d.files[sky] = sky_image(d.rng, sun)
+    if sky.endswith(".hdr"):
+        d.notes.append("r9:envmap-hdr")
     if sun:
         d.notes.append("sun-spot")
     axis = "y" if not (d.wider and d.chance(0.5)) else d.pick(("x", "z"))
@@ -666,8 +782,11 @@ def emitter(d: Draft, kind: str) -> str:
         a /= np.linalg.norm(a)
         turn = f'<rotate x="{a[0]:.4f}" y="{a[1]:.4f}" z="{a[2]:.4f}" angle="{d.u(-180, 180):.1f}"/>' + turn
         d.notes.append("env-axis")
+    if d.ninth and d.chance(0.3):  # a translation after the turn (it turns no direction: both renderers drop it)
+        turn += f'<translate x="{d.u(-5, 5):.3g}" y="{d.u(-5, 5):.3g}" z="{d.u(-5, 5):.3g}"/>'
+        d.notes.append("r9:envmap-translate")
     return (
-        f'<emitter type="envmap"><string name="filename" value="sky.exr"/><float name="scale" value="{d.u(0.5, 1.5) * scale:.3g}"/>'
+        f'<emitter type="envmap"><string name="filename" value="{sky}"/><float name="scale" value="{d.u(0.5, 1.5) * scale:.3g}"/>'
         f'<transform name="to_world">{turn}</transform></emitter>'
     )
 
@@ -709,6 +828,27 @@ def sensor(d: Draft, spp: int, width: int, height: int) -> str:
     else:
         filt = None
     filt = filt if filt is not None else f'<rfilter type="gaussian"><float name="stddev" value="{d.u(0.3, 0.6):.3g}"/></rfilter>'
+    if d.ninth and d.chance(0.4):  # the filters' own parameters: a tent's radius, lanczos' lobes, a gaussian's stddev
+        kind_f = d.pick(("tent", "tent", "lanczos", "gaussian"))  # (Mitsuba's box takes no radius: it refuses the scene)
+        param = {
+            "gaussian": f'<float name="stddev" value="{d.u(0.25, 0.8):.3g}"/>',
+            "tent": f'<float name="radius" value="{d.u(0.6, 2.0):.3g}"/>',
+            "lanczos": f'<integer name="lobes" value="{int(d.rng.integers(2, 6))}"/>',
+        }[kind_f]
+        filt = f'<rfilter type="{kind_f}">{param}</rfilter>'
+        d.notes.append(f"r9:filter-{kind_f}({param.split(chr(34))[3]})")
+    film_extra = ""
+    if d.ninth and d.chance(0.3):  # the film's output formats (no pixel changes but a float16's rounding)
+        film_extra = f'<string name="pixel_format" value="{d.pick(("rgb", "rgba"))}"/>'
+        if d.chance(0.5):
+            film_extra += '<string name="component_format" value="float16"/>'
+        d.notes.append("r9:film-format")
+    count = f'<integer name="sample_count" value="{spp}"/>'
+    if d.ninth and d.chance(0.5):  # the sample count through a <default> and $spp
+        d.defaults["spp"] = str(spp)
+        count = '<integer name="sample_count" value="$spp"/>'
+        d.notes.append("r9:$spp")
+    far = f'<float name="far_clip" value="{d.u(50, 1000):.4g}"/>' if d.ninth and d.chance(0.3) else ""  # past everything
     sampler = "independent"
     if d.sixth and d.chance(0.6):  # Mitsuba's other samplers (clfarm renders Sobol'): only the noise may change
         sampler = d.pick(("stratified", "multijitter", "orthogonal", "ldsampler"))
@@ -718,12 +858,12 @@ def sensor(d: Draft, spp: int, width: int, height: int) -> str:
         half = d.u(1.5, 3.0)
         d.notes[-1] = "orthographic/" + d.notes[-1].split("/", 1)[1]
         return (
-            f'<sensor type="orthographic"><float name="near_clip" value="{min(near, 1.0):.3g}"/>'
+            f'<sensor type="orthographic"><float name="near_clip" value="{min(near, 1.0):.3g}"/>{far}'
             f'<transform name="to_world"><scale x="{half:.3g}" y="{half:.3g}"/>'
             f'<lookat origin="{_rgb(origin)}" target="{_rgb(target)}" up="{up}"/></transform>'
-            f'<sampler type="{sampler}"><integer name="sample_count" value="{spp}"/><integer name="seed" value="$seed"/></sampler>'
+            f'<sampler type="{sampler}">{count}<integer name="seed" value="$seed"/></sampler>'
             f'<film type="hdrfilm"><integer name="width" value="{width}"/><integer name="height" value="{height}"/>'
-            f"{crop(d, width, height)}{filt}</film></sensor>"
+            f"{crop(d, width, height)}{film_extra}{filt}</film></sensor>"
         )
     if d.seventh and kind == "perspective" and d.chance(0.5):  # a shift lens (Mitsuba's thinlens refuses one)
         ox, oy = d.u(-0.3, 0.3), d.u(-0.3, 0.3)
@@ -736,11 +876,11 @@ def sensor(d: Draft, spp: int, width: int, height: int) -> str:
         d.notes.append(f"cam:focal{f:.0f}mm")
     return (
         f'<sensor type="{kind}">{fov}'
-        f'<float name="near_clip" value="{near:.3g}"/>{lens}'
+        f'<float name="near_clip" value="{near:.3g}"/>{far}{lens}'
         f'<transform name="to_world"><lookat origin="{_rgb(origin)}" target="{_rgb(target)}" up="{up}"/></transform>'
-        f'<sampler type="{sampler}"><integer name="sample_count" value="{spp}"/><integer name="seed" value="$seed"/></sampler>'
+        f'<sampler type="{sampler}">{count}<integer name="seed" value="$seed"/></sampler>'
         f'<film type="hdrfilm"><integer name="width" value="{width}"/><integer name="height" value="{height}"/>'
-        f"{crop(d, width, height)}{filt}</film></sensor>"
+        f"{crop(d, width, height)}{film_extra}{filt}</film></sensor>"
     )
 
 
@@ -755,6 +895,7 @@ def generate(seed: int, spp: int) -> Draft:
         sixth=seed >= 6000,
         seventh=seed >= 7000,
         eighth=seed >= 8000,
+        ninth=seed >= 9000,
     )
     films = ((64, 64), (96, 64)) if not d.fifth else ((64, 64), (96, 64), (64, 96), (80, 48))
     if d.sixth:  # tiny and 1:3 films too
@@ -772,6 +913,10 @@ def generate(seed: int, spp: int) -> Draft:
         )
         d.notes[-1] = "int:direct" + ("/hide_emitters" if hide else "") + ("/samples" if samples else "")
         d.parts.append(f'<integrator type="direct">{samples}{hidden}</integrator>')
+    elif d.ninth and not hide and d.chance(0.25):  # a path or direct integrator with Mitsuba's defaults (no properties)
+        kind = "path" if d.chance(0.5) else "direct"  # (none at all: Mitsuba 3.9.1's mi.render refuses the scene)
+        d.parts.append(f'<integrator type="{kind}"/>')
+        d.notes[-1] = f"r9:int-{kind}-default"
     else:
         d.parts.append(
             f'<integrator type="path"><integer name="max_depth" value="{depth}"/><integer name="rr_depth" value="{rr}"/>'
@@ -779,10 +924,23 @@ def generate(seed: int, spp: int) -> Draft:
         )
     d.parts.append(sensor(d, spp, width, height))
     floor = f'<rgb name="reflectance" value="{_colour(d, 0.3, 0.8)}"/>' if d.chance(0.6) else texture(d, "reflectance")
-    d.parts.append(
+    floor_shape = (
         '<shape type="rectangle"><transform name="to_world"><scale value="3"/><rotate x="1" angle="-90"/></transform>'
         f'<bsdf type="diffuse">{floor}</bsdf></shape>'
     )
+    if d.ninth and floor.startswith("<rgb") and d.chance(0.3):  # the floor in an included file, its colour a $name
+        d.defaults["floor_colour"] = floor.split('value="')[1].split('"')[0]
+        floor_shape = floor_shape.replace(d.defaults["floor_colour"], "$floor_colour")
+        d.files["floor.xml"] = f'<scene version="3.0.0">\n    {floor_shape}\n</scene>\n'.encode()
+        floor_shape = '<include filename="floor.xml"/>'
+        d.notes.append("r9:include-floor")
+    d.parts.append(floor_shape)
+    if d.ninth and d.chance(0.4):  # a top-level checkerboard, referenced by id (`bsdf`'s diffuse reflectances)
+        d.shared_texture = True
+        d.parts.append(
+            f'<texture type="checkerboard" id="checks"><rgb name="color0" value="{_colour(d)}"/><rgb name="color1" value="{_colour(d)}"/>'
+            f'<transform name="to_uv"><scale x="{int(d.rng.integers(2, 6))}" y="{int(d.rng.integers(2, 6))}"/></transform></texture>'
+        )
     if d.wider and d.chance(0.5):  # one material by id, referenced by some shapes
         d.files["shared"] = b""  # a marker, not a file (write_scene skips it)
         kind = d.pick(("diffuse", "roughplastic", "roughconductor"))
@@ -803,6 +961,7 @@ def generate(seed: int, spp: int) -> Draft:
         d.parts.append(edge_on_emitter(d, (d.u(-1, 1), d.u(0.5, 1.2), d.u(-1, 1)), d.u(0.4, 0.8)))
     emitters = ("area", "area", "point", "spot", "directional", "constant", "envmap")
     first = d.pick(emitters if not d.seventh else ("area", "area", "spot", "spot", "envmap", "envmap", "point"))
+    lights_from = len(d.parts)  # the emitters' parts start here (the ninth round may move them into included files)
     d.parts.append(emitter(d, first))
     if d.widest:  # two to four emitters of different kinds (at most one of constant and envmap)
         rest = [e for e in dict.fromkeys(emitters) if e != first and not (e in ("constant", "envmap") and first in ("constant", "envmap"))]
@@ -818,12 +977,23 @@ def generate(seed: int, spp: int) -> Draft:
     elif d.chance(0.5):
         second = d.pick([e for e in emitters if e != first and not (e in ("constant", "envmap") and first in ("constant", "envmap"))])
         d.parts.append(emitter(d, second))
+    if d.ninth and d.chance(0.35):  # the emitters in lights.xml, the last of two or more in more.xml included from it
+        lights = d.parts[lights_from:]
+        del d.parts[lights_from:]
+        if len(lights) > 1 and d.chance(0.5):
+            d.files["more.xml"] = f'<scene version="3.0.0">\n    {lights.pop()}\n</scene>\n'.encode()
+            lights.append('<include filename="more.xml"/>')
+            d.notes.append("r9:include-nested")
+        d.files["lights.xml"] = ('<scene version="3.0.0">\n    ' + "\n    ".join(lights) + "\n</scene>\n").encode()
+        d.parts.append('<include filename="lights.xml"/>')
+        d.notes.append("r9:include-lights")
     return d
 
 
 def xml_text(d: Draft) -> str:
     body = "\n    ".join(d.parts)
-    return f'<scene version="3.0.0">\n    <default name="seed" value="0"/>\n    {body}\n</scene>\n'
+    defaults = "".join(f'<default name="{k}" value="{v}"/>\n    ' for k, v in d.defaults.items())
+    return f'<scene version="3.0.0">\n    <default name="seed" value="0"/>\n    {defaults}{body}\n</scene>\n'
 
 
 def write_scene(d: Draft, folder: Path) -> Path:
