@@ -80,3 +80,61 @@ def test_mitsuba_renders_the_same_glow(tmp_path, shape):
     ours = render_imported(path, tmp_path / "out")
     rel = np.abs(blocks(ours, 16) - blocks(theirs, 16)).mean() / theirs.mean()  # (4 x 4 blocks of the 64² image)
     assert rel < 0.03, rel
+
+
+FLOOR_LIT_BY_CUBE = """<scene version="3.0.0"><integrator type="path"><integer name="max_depth" value="2"/></integrator>
+<sensor type="perspective"><float name="fov" value="45"/><transform name="to_world"><lookat origin="0,3,4" target="0,0,0" up="0,1,0"/>
+</transform><film type="hdrfilm"><integer name="width" value="24"/><integer name="height" value="24"/><rfilter type="box"/></film>
+<sampler type="independent"><integer name="sample_count" value="{spp}"/></sampler></sensor>
+<shape type="rectangle"><transform name="to_world"><scale value="3"/><rotate x="1" angle="-90"/></transform>
+<bsdf type="diffuse"><rgb name="reflectance" value="0.7"/></bsdf></shape>
+<shape type="cube"><transform name="to_world"><scale value="0.4"/><rotate x="0.3" y="1" z="0.2" angle="30"/>
+<translate y="0.8"/></transform><emitter type="area">{radiance}</emitter></shape></scene>"""
+UNIFORM_CHECKS = (
+    '<texture type="checkerboard" name="radiance"><rgb name="color0" value="0.8, 0.4, 0.3"/><rgb name="color1" value="0.8, 0.4, 0.3"/>'
+    "</texture>"
+)
+
+
+def test_a_textured_radiance_on_overlapping_uvs_warns_and_clfarm_lights_the_scene_with_all_of_it(tmp_path):
+    """bench/scene_fuzz.py round 9 (9061): Mitsuba 3.9.1 samples a textured area emitter in (u, v) (its
+    eval_parameterization: one point per (u, v)), so on a cube, whose six faces share the unit square, its light on the
+    floor comes short: with a checkerboard of one colour 0.91 of its own RGB radiance of that colour. clfarm's textured
+    cube lights the floor as its plain one does; the importer warns on a cube and on a mesh whose (u, v) charts
+    overlap (the prism PLY), not on a rectangle or the UV ball."""
+    from bench.scene_fuzz import prism_ply, uv_sphere_obj
+
+    path = tmp_path / "cube.xml"
+    images = {}
+    for name, radiance in (("checks", UNIFORM_CHECKS), ("rgb", '<rgb name="radiance" value="0.8, 0.4, 0.3"/>')):
+        path.write_text(FLOOR_LIT_BY_CUBE.format(spp=64, radiance=radiance))
+        result, _ = import_path(path, options=Options())
+        assert any("cover the texture more than once" in w for w in result.warnings) == (name == "checks")
+        image, _ = render_frame(validate_scene(result.scene), AssetSource(base_dir=tmp_path))
+        images[name] = image.rgba[..., :3].astype(np.float64).mean(axis=(0, 1))
+    np.testing.assert_allclose(images["checks"], images["rgb"], rtol=2e-3)  # the same light (the same samples)
+    (tmp_path / "prism.ply").write_text(prism_ply())
+    (tmp_path / "ball.obj").write_text(uv_sphere_obj())
+    write_png(tmp_path / "glow.png", TEXELS)
+    for shape, warns in (
+        ('type="ply"><string name="filename" value="prism.ply"/>', True),
+        ('type="obj"><string name="filename" value="ball.obj"/>', False),
+        ('type="rectangle">', False),
+    ):
+        path.write_text(
+            f'<scene version="3.0.0"><shape {shape}<emitter type="area"><texture type="bitmap" name="radiance">'
+            '<string name="filename" value="glow.png"/></texture></emitter></shape></scene>'
+        )
+        result, _ = import_path(path, options=Options())
+        assert any("cover the texture more than once" in w for w in result.warnings) == warns, shape
+    try:
+        import mitsuba as mi
+    except ImportError:
+        return
+    mi.set_variant("scalar_rgb")
+    theirs = {}
+    for name, radiance in (("checks", UNIFORM_CHECKS), ("rgb", '<rgb name="radiance" value="0.8, 0.4, 0.3"/>')):
+        scene = mi.load_string(FLOOR_LIT_BY_CUBE.format(spp=256, radiance=radiance))
+        theirs[name] = np.array(mi.render(scene, spp=256))[..., :3].mean(axis=(0, 1))
+    np.testing.assert_allclose(theirs["rgb"], images["rgb"], rtol=0.03)  # Mitsuba's plain cube is clfarm's
+    assert (theirs["checks"] / theirs["rgb"]).max() < 0.97  # its textured one comes short (the rule the warning states)

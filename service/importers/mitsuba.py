@@ -272,6 +272,16 @@ class _MitsubaImport:
                     )
             else:
                 out["emission"] = rgb(e, "radiance", 1.0, self.ctx)
+            if "emission_texture" in out and self._uv_charts_overlap(obj):
+                # bench/scene_fuzz.py round 9 (9061): Mitsuba's cube under a checkerboard radiance lit the floor 0.91 of
+                # what its own RGB radiance of the same colour did; clfarm's textured and plain cubes agree
+                self.ctx.warn(
+                    e,
+                    "a textured radiance on a shape whose (u, v) cover the texture more than once (a cube's six faces, "
+                    "a mesh's overlapping charts): Mitsuba 3.9.1 samples a textured area emitter in (u, v) and finds one "
+                    "point per (u, v) (eval_parameterization), so its light on the scene comes short (a cube: about 0.9 "
+                    "of the same radiance untextured); clfarm lights the scene with all of it",
+                )
             if t in ("obj", "ply") and not obj.get("face_normals", False, ("boolean",)):
                 # bench/scene_fuzz.py: a smooth emitting ellipsoid's image 0.8 % brighter than Mitsuba's, equal to
                 # Mitsuba's own render of it with face_normals (docs/fuzz-references.md)
@@ -365,6 +375,25 @@ class _MitsubaImport:
             if obj.children_of(tag):
                 raise ImportRefused(f"{obj.children_of(tag)[0].label()}: a <{tag}> inside a shape is not supported")
         return out
+
+    def _uv_charts_overlap(self, obj: Obj) -> bool:
+        """Whether the shape's (u, v) map reaches some (u, v) twice: a cube's faces all span the unit square; an OBJ's or a
+        PLY's triangles whose (u, v) areas add up to more than their (u, v) bounding box (so some point is covered twice)."""
+        if obj.type == "cube":
+            return True
+        if obj.type not in ("obj", "ply"):
+            return False  # rectangle, disk, sphere: one point per (u, v)
+        uri = obj.get("filename", None, ("string",))
+        try:
+            mesh = load_mesh(self.source.read(uri, obj.label()), obj.type, max_coordinate=self.limits.max_coordinate)
+        except MeshFileError:
+            return False  # told where the mesh is read for its bounds
+        if mesh.uvs is None or not len(mesh.faces):
+            return False
+        a, b, c = (mesh.uvs[mesh.faces[:, k]] for k in range(3))
+        area = 0.5 * np.abs((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])).sum()
+        box = float(np.prod(mesh.uvs.max(axis=0) - mesh.uvs.min(axis=0)))
+        return bool(area > box * (1.0 + 1e-6))
 
     def _vertex_colors(self, obj: Obj, out: dict, materials: dict) -> None:
         """A diffuse reflectance of the mesh_attribute vertex_color (VERTEX_COLOR): the PLY's vertex colours
