@@ -188,6 +188,37 @@ def test_a_mitsuba_reflectance_spectrum_is_zero_outside_its_samples(tmp_path):
     np.testing.assert_allclose(got, np.array(theirs), rtol=8e-3)  # Mitsuba's own 1000-step sum: within 0.6 %
 
 
+def test_a_one_number_spectrum_on_a_mitsuba_emitter_is_a_flat_spectrum_not_white(tmp_path):
+    """Mitsuba 3.9.1's RGB variants read ``<spectrum name="intensity" value="v"/>`` on an emitter as a flat spectrum
+    (illuminant E), whose linear sRGB is the published sRGB matrix times XYZ (1, 1, 1): (1.2048, 0.9484, 0.9087) v;
+    a float or an rgb stays white, and a reflectance's one-number spectrum its grey (bench/scene_fuzz.py round 9, 9013:
+    a point light's value 199 rendered white, 0.85 / 1.07 / 1.11 of Mitsuba's means). Against that closed form, and
+    Mitsuba's own value where installed."""
+    body = """<emitter type="point"><spectrum name="intensity" value="2"/></emitter>
+<emitter type="point"><float name="intensity" value="2"/></emitter>
+<emitter type="constant"><spectrum name="radiance" value="0.5"/></emitter>
+<shape type="sphere"><bsdf type="diffuse"><spectrum name="reflectance" value="0.5"/></bsdf>
+<emitter type="area"><spectrum name="radiance" value="3"/></emitter></shape>"""
+    r = _xml(body, tmp_path)
+    e_white = np.array([[3.2406, -1.5372, -0.4986], [-0.9689, 1.8758, 0.0415], [0.0557, -0.2040, 1.0570]]) @ np.ones(3)
+    spectral, plain, sky = r.scene["lights"]
+    np.testing.assert_allclose(spectral["intensity"], 2 * e_white, rtol=1e-3)
+    assert plain["intensity"] == [2.0, 2.0, 2.0]
+    np.testing.assert_allclose(sky["radiance"], 0.5 * e_white, rtol=1e-3)
+    sphere = r.scene["shapes"][0]
+    np.testing.assert_allclose(sphere["emission"], 3 * e_white, rtol=1e-3)
+    assert sphere["material"]["reflectance"] == [0.5, 0.5, 0.5]
+    try:
+        import mitsuba as mi
+    except ImportError:
+        return
+    mi.set_variant("scalar_rgb")
+    p = mi.traverse(
+        mi.load_string('<scene version="3.0.0"><emitter type="point" id="p"><spectrum name="intensity" value="2"/></emitter></scene>')
+    )
+    np.testing.assert_allclose(spectral["intensity"], np.array(p["p.intensity.value"]), rtol=5e-4)
+
+
 def _ybar(lam):
     from service.scene.spectra import _tables
 

@@ -106,6 +106,12 @@ def rgb(obj: Obj, name: str, default: float, ctx: Context | None = None) -> list
         return [default] * 3
     if isinstance(value, Spectrum):
         return _spectrum_rgb(obj, name, value, ctx)
+    if name in EMISSIVE and obj.props[name][0] == "spectrum":
+        # Mitsuba 3.9.1's RGB variants take one number as a spectrum of an emitter for a flat (illuminant E) spectrum,
+        # not white: linear sRGB (1.2048, 0.9483, 0.9089) per unit (probed: mi.traverse of a point's intensity; a float
+        # or an rgb stays as it is, a reflectance's one-number spectrum is its grey). bench/scene_fuzz.py round 9, 9013:
+        # a point light's <spectrum value="199"/> rendered white, 0.85 / 1.07 / 1.11 of Mitsuba's means
+        return list(emission_spectrum_rgb([[360.0, float(value[0])], [830.0, float(value[0])]]))
     return [float(value)] * 3 if isinstance(value, float) else [float(v) for v in value]
 
 
