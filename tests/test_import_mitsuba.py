@@ -515,6 +515,22 @@ def test_surface_maps_map_field_for_field(tmp_path):
     assert "opacity cut out below 0.5" in w and "a constant opacity 0.3: rendered cut out" in w and "tangent frame" in w
     assert "textured" not in w and "dropped" not in w
     validate_scene(r.scene)
+    # the same file also as a raw alpha: its own derived image, the texels as numbers (bench/scene_fuzz.py round 9, 9097:
+    # both alphas read the first one's decoding)
+    raw = MAPS.replace(
+        '<bsdf type="roughplastic" id="rp">',
+        (
+            '<bsdf type="roughconductor" id="raw"><texture name="alpha" type="bitmap"><string name="filename" value="rough.png"/>'
+            '<boolean name="raw" value="true"/><string name="filter_type" value="nearest"/></texture></bsdf>'
+            '<bsdf type="roughplastic" id="rp">'
+        ),
+    )
+    r = _xml(raw, tmp_path)
+    srgb_file, raw_file = (r.scene["materials"][k]["roughness_texture"]["file"] for k in ("rc", "raw"))
+    assert srgb_file == derived and raw_file != derived
+    assert np.array_equal(_read_exr(r.files[derived].data, tmp_path)[..., 0], expect)
+    as_numbers = np.sqrt(np.clip(np.asarray(texels) / 255.0, 1e-4, 1.0)).astype(np.float32)
+    assert np.array_equal(_read_exr(r.files[raw_file].data, tmp_path)[..., 0], as_numbers)
     # a non-raw normal map is sRGB-decoded by Mitsuba: forced srgb here (clfarm's auto reads data linear)
     r = _xml(MAPS.replace('<boolean name="raw" value="true"/>', ""), tmp_path)
     assert r.scene["materials"]["nm"]["bsdf"]["normal_map"]["colorspace"] == "srgb"

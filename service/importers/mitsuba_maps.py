@@ -129,7 +129,10 @@ def roughness_texture(tex: Obj, ctx, texture) -> dict:
     uri = tex.get("filename", None, ("string",))
     ext = os.path.splitext(str(uri))[1].lower()
     raw = bool(tex.get("raw", False, ("boolean",)))
-    name = ctx.derive_file(uri, tex.label(), "sqrt-alpha.exr", lambda data: sqrt_alpha_exr(data, ext, raw, ctx.max_texels))
+    # one derived image per decoding: the same file as a raw alpha and an sRGB one are two images (bench/scene_fuzz.py
+    # round 9, 9097: both read the first one's, a rough disk and a rough prism sharing rough.png, blocks 3.4x the noise)
+    suffix = "sqrt-alpha-raw.exr" if raw else "sqrt-alpha.exr"
+    name = ctx.derive_file(uri, tex.label(), suffix, lambda data: sqrt_alpha_exr(data, ext, raw, ctx.max_texels))
     if plain["filter"] != "nearest":
         ctx.warn(tex, "a bilinear alpha texture: clfarm interpolates √α between texels where Mitsuba interpolates α (equal at texels)")
     return dict(plain, file=name, colorspace="linear")
