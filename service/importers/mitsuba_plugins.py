@@ -106,6 +106,12 @@ def rgb(obj: Obj, name: str, default: float, ctx: Context | None = None) -> list
         return [default] * 3
     if isinstance(value, Spectrum):
         return _spectrum_rgb(obj, name, value, ctx)
+    if name in EMISSIVE and obj.props[name][0] == "spectrum":
+        # Mitsuba 3.9.1's RGB variants take one number as a spectrum of an emitter for a flat (illuminant E) spectrum,
+        # not white: linear sRGB (1.2048, 0.9483, 0.9089) per unit (probed: mi.traverse of a point's intensity; a float
+        # or an rgb stays as it is, a reflectance's one-number spectrum is its grey). bench/scene_fuzz.py round 9, 9013:
+        # a point light's <spectrum value="199"/> rendered white, 0.85 / 1.07 / 1.11 of Mitsuba's means
+        return list(emission_spectrum_rgb([[360.0, float(value[0])], [830.0, float(value[0])]]))
     return [float(value)] * 3 if isinstance(value, float) else [float(v) for v in value]
 
 
@@ -121,7 +127,10 @@ def _spectrum_rgb(obj: Obj, name: str, value: Spectrum, ctx: Context | None) -> 
         elif name in EMISSIVE:
             out = emission_spectrum_rgb(value.samples)
         else:
-            out = reflectance_spectrum_rgb(value.samples)
+            # Mitsuba 3.9.1 takes a sampled spectrum as 0 outside its samples (its RGB variants' conversion skips those
+            # wavelengths, its spectral ones' irregular spectrum is 0 there): a reflectance of 450-650 nm is no bluer
+            # for its 0.9 at 450 (bench/scene_fuzz.py round 9, 9001: clfarm's held ends 1.04 of Mitsuba's blue)
+            out = reflectance_spectrum_rgb(value.samples, zero_outside=True)
     except ValueError as e:
         raise ImportRefused(f"{where}: {e}") from None
     if ctx is not None:
@@ -469,7 +478,14 @@ def rfilter(obj: Obj | None, ctx: Context) -> dict:
         return {"type": "gaussian", "sigma": 0.5, "radius": 2.0}  # hdrfilm's default: gaussian, stddev 0.5
     t = obj.type
     if t == "box":
-        return {"type": "box", "radius": obj.number("radius", 0.5)}
+        if "radius" in obj.props:  # read here so that the unread-property warning does not repeat this one
+            obj.get("radius")
+            ctx.warn(
+                obj,
+                "'radius' dropped: Mitsuba 3.9.1's box filter has no radius (it refuses the scene; its box reaches 0.5 "
+                "pixels each way), rendered with 0.5",
+            )
+        return {"type": "box", "radius": 0.5}
     if t == "tent":
         return {"type": "tent", "radius": obj.number("radius", 1.0)}
     if t == "gaussian":
