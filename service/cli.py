@@ -464,9 +464,12 @@ def status(
             if as_json:
                 out.print_json(json.dumps(page))
                 return
-            from rich.table import Table
+            from rich.table import Column, Table
 
-            table = Table("id", "name", "state", "priority", "tiles", "error")
+            # the id whole whatever the terminal's width: it is what every other command takes (a 70-column
+            # pane cut it to "d699172177…", which no command could be given)
+            ids = Column("id", no_wrap=True, min_width=max((len(j["id"]) for j in page["jobs"]), default=2))
+            table = Table(ids, "name", "state", "priority", "tiles", "error")
             for j in page["jobs"]:
                 c = j["counts"]
                 state = j["state"] + (" (suspended)" if j.get("suspended") else "")

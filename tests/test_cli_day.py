@@ -1,0 +1,25 @@
+"""What a lighting TD's day on the farm found (round docs2: every documented workflow run for real).
+
+Each test is one surprise of that day: it failed before its fix. The CLI runs in this process
+(tests/inprocess_cli.py) against a real API and Redis (farm_fixtures.api_farm: no workers, so the
+jobs stay queued), or renders in process with real kernels.
+"""
+
+from __future__ import annotations
+
+from farm_fixtures import api_farm, tiny_scene  # noqa: F401
+from inprocess_cli import clfarm_in_process
+
+
+def test_the_job_table_shows_every_id_whole_on_a_narrow_terminal(api_farm, monkeypatch):
+    """`clfarm status` in a 70-column pane (80 with a longer state) printed `d699172177…` beside a suspended job's note: the id,
+    which every other command takes, could not be copied from the table."""
+    from service import cli
+
+    monkeypatch.setattr(cli.out, "_width", 70)  # a terminal pane (rich reads COLUMNS once, at the console's start)
+    jid = api_farm.client.submit(tiny_scene(width=128, height=128, tile=4, name="tt susp"))["id"]  # 0/1024 tiles: a wide column
+    api_farm.client.patch_job(jid, suspended=True)
+    r = clfarm_in_process("status", env={"CLFARM_URL": api_farm.url})
+    assert r.exit_code == 0, r.output
+    assert jid in r.stdout, r.stdout
+    api_farm.client.delete(jid)
