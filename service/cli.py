@@ -152,7 +152,17 @@ def _exit_on_farm_error(e: Exception) -> None:
                 console.print(f"  {m}", markup=False, highlight=False)
         raise typer.Exit(EXIT_BAD_INPUT if 400 <= e.status < 500 else EXIT_UNREACHABLE) from None
     if httpx is not None and isinstance(e, httpx.TransportError):
-        console.print(f"[red]cannot reach the farm[/]: {e}")
+        # where it looked, and what to do: "cannot reach the farm: [Errno 111] Connection refused" named
+        # neither, and a stale CLFARM_URL (a farm stopped, another port) looked like a farm that is down
+        try:
+            url = e.request.url
+            where = f" at {url.scheme}://{url.netloc.decode()}"
+        except RuntimeError:  # (an error raised before its request was made)
+            where = ""
+        console.print(
+            f"[red]cannot reach the farm[/]{where}: {e} (is it running? `clfarm up` starts one; CLFARM_URL or --url names it)",
+            highlight=False,
+        )
         raise typer.Exit(EXIT_UNREACHABLE) from None
 
 

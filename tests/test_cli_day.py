@@ -23,3 +23,16 @@ def test_the_job_table_shows_every_id_whole_on_a_narrow_terminal(api_farm, monke
     assert r.exit_code == 0, r.output
     assert jid in r.stdout, r.stdout
     api_farm.client.delete(jid)
+
+
+def test_an_unreachable_farm_is_named_with_what_to_do():
+    """`cannot reach the farm: [Errno 111] Connection refused` named neither the URL it tried nor
+    what to do: with a stale CLFARM_URL (the farm stopped, restarted on another port) a TD could not
+    tell which farm it meant."""
+    from service.localfarm import free_port
+
+    url = f"http://127.0.0.1:{free_port()}"
+    r = clfarm_in_process("status", env={"CLFARM_URL": url})
+    said = " ".join(r.stderr.split())
+    assert r.exit_code == 3, said
+    assert f"cannot reach the farm at {url}" in said and "clfarm up" in said and "CLFARM_URL" in said, said
