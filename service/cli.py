@@ -994,7 +994,7 @@ def _render_in_process(settings: Settings, scene, output: Path, preview: Path | 
         from . import __version__
         from .imaging.exr import write_frame
         from .imaging.preview import write_png
-        from .output_files import OutputPathError
+        from .output_files import OutputPathError, give_to_user
         from .scene import tile_grid
 
     startup_timeline.mark("worker imported")
@@ -1025,8 +1025,10 @@ def _render_in_process(settings: Settings, scene, output: Path, preview: Path | 
         startup_timeline.mark("frame assembled")
     try:  # (both checked before the render: what fails here is the disk itself, e.g. full)
         write_frame(output, image, scene, seconds, __version__)  # with film.denoise, the denoised layer too
+        give_to_user(output)
         if preview:
             write_png(preview, image)
+            give_to_user(preview)
         startup_timeline.mark("image written")
     except OSError as e:
         raise OutputPathError(f"the rendered image could not be written ({e.strerror or e})") from None

@@ -40,7 +40,7 @@ def denoise(
 ):
     """Denoise a frame EXR with Intel Open Image Denoise into extra channels denoised.R/G/B."""
     from .imaging.denoise import DenoiserMissing, denoise_exr
-    from .output_files import OutputPathError, check_writable
+    from .output_files import OutputPathError, check_writable, give_to_user
 
     if not source.is_file():
         console.print(f"[red]{source}: no such file[/]", highlight=False)
@@ -53,6 +53,7 @@ def denoise(
     try:
         limits = getattr(ctx.obj, "limits", None)  # the Settings the CLI's callback read (CLFARM_LIMITS)
         denoise_exr(source, output, **({"max_pixels": limits.max_pixels} if limits is not None else {}))
+        give_to_user(output)
     except (DenoiserMissing, ValueError) as e:
         console.print(f"[red]{e}[/]", highlight=False)
         raise typer.Exit(2) from None

@@ -28,6 +28,27 @@ _PREVIEW_SUFFIXES = (".png", ".jpg", ".jpeg", ".exr", ".tif", ".tiff")
 FETCHED_SUFFIXES = {"frame": ".exr", "preview": ".png"}
 
 
+def give_to_user(path: Path) -> None:
+    """Give a file the CLI wrote for its user (``render --in-process -o``/``--preview``, ``denoise -o``) the
+    mode a file they made would have: 0666 less the umask. The writers are the farm's own
+    (service/atomicfile.py: 0600, the storage's files being only the farm's to read), so these were
+    0600 while ``fetch`` and ``import`` wrote 0644: a compositor on the shared disk could not read
+    the frame."""
+    os.chmod(path, 0o666 & ~_umask())
+
+
+def _umask() -> int:
+    try:  # read, not set and put back: os.umask would change it under the render's other threads
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def check_writable(option: str, path: Path, image: str | None = None, fetched: bool = False) -> None:
     """Raise `OutputPathError` naming ``option`` (e.g. ``-o``) unless a file can be written in
     ``path``'s folder (created if missing, as the writers do) and ``path`` is not a folder.

@@ -36,3 +36,25 @@ def test_an_unreachable_farm_is_named_with_what_to_do():
     said = " ".join(r.stderr.split())
     assert r.exit_code == 3, said
     assert f"cannot reach the farm at {url}" in said and "clfarm up" in said and "CLFARM_URL" in said, said
+
+
+def test_what_render_in_process_and_denoise_write_is_the_users_file(tmp_path):
+    """`render --in-process -o` and `denoise -o` wrote 0600 files (the farm's private writers) while
+    `fetch` and `import` wrote 0644: a compositor reading the shot's folder could not open the frame.
+    The mode now follows the umask, as a file the user made would."""
+    import json
+    import os
+
+    scene = tmp_path / "scene.json"
+    scene.write_text(json.dumps(tiny_scene(width=16, height=16, spp=2)))
+    out, preview, denoised = tmp_path / "shot" / "f.exr", tmp_path / "shot" / "f.png", tmp_path / "shot" / "f-dn.exr"
+    old = os.umask(0o027)  # a studio's: the group reads, others nothing
+    try:
+        r = clfarm_in_process("render", scene, "-o", out, "--preview", preview, "--in-process")
+        assert r.exit_code == 0, r.output
+        d = clfarm_in_process("denoise", out, "-o", denoised)
+        assert d.exit_code == 0, d.output
+    finally:
+        os.umask(old)
+    for path in (out, preview, denoised):
+        assert oct(path.stat().st_mode & 0o777) == oct(0o640), path
