@@ -456,13 +456,27 @@ def submit(
             raise typer.Exit(_report_end(_watch(client, res["id"])))
 
 
+JOB_STATES = ("queued", "running", "assembling", "done", "failed", "cancelled")
+"""service.jobs.JobState's values (not imported: pydantic's models are no start-up cost of `clfarm status`)."""
+
+
+def _job_state(value: str | None) -> str | None:
+    # checked here: the API's refusal named its own query parameter, `query.status`, not --state
+    if value is not None and value not in JOB_STATES:
+        raise typer.BadParameter(f"{value!r} is not a job state: {', '.join(JOB_STATES)}", param_hint="--state")
+    return value
+
+
 @app.command()
 @_fail_on_errors
 def status(
     ctx: typer.Context,
     job: str | None = typer.Argument(None, help="a job id; without it, the recent jobs"),
     state: str | None = typer.Option(
-        None, "--state", help="list only jobs in this state: queued, running, assembling, done, failed or cancelled"
+        None,
+        "--state",
+        callback=lambda v: _job_state(v),
+        help="list only jobs in this state: queued, running, assembling, done, failed or cancelled",
     ),
     limit: int = typer.Option(20, "--limit", min=1, max=500, help="list at most this many jobs, newest first"),
     as_json: bool = typer.Option(False, "--json", help="print the API's JSON"),

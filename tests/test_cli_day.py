@@ -58,3 +58,16 @@ def test_what_render_in_process_and_denoise_write_is_the_users_file(tmp_path):
         os.umask(old)
     for path in (out, preview, denoised):
         assert oct(path.stat().st_mode & 0o777) == oct(0o640), path
+
+
+def test_status_of_a_state_that_does_not_exist_names_the_option(api_farm):
+    """`clfarm status --state bogus` printed the API's `query.status: Input should be ...`: an option
+    the command does not have. The states are service.jobs.JobState's."""
+    from service.cli import JOB_STATES
+    from service.jobs import JobState
+
+    assert JOB_STATES == tuple(s.value for s in JobState)
+    r = clfarm_in_process("status", "--state", "rendering", env={"CLFARM_URL": api_farm.url})
+    said = " ".join(r.output.split())
+    assert r.exit_code == 2 and "--state" in said and "query.status" not in said and "cancelled" in said, said
+    assert clfarm_in_process("status", "--state", "done", env={"CLFARM_URL": api_farm.url}).exit_code == 0
