@@ -46,9 +46,17 @@ def _raise_for(resp: httpx.Response) -> None:
         return
     try:
         body = resp.json()
-        raise FarmError(resp.status_code, str(body.get("detail", resp.text)), list(body.get("errors") or []))
+        detail, errors = str(body.get("detail", resp.text)), list(body.get("errors") or [])
     except ValueError:
-        raise FarmError(resp.status_code, resp.text[:500]) from None
+        detail, errors = resp.text[:500], []
+    if resp.status_code == 404 and detail.strip() in ("Not Found", ""):
+        # no route of the farm's: every 404 of one names what is missing ("job J not found"). A URL with
+        # a path (CLFARM_URL=http://host:8000/v1) printed a bare "Not Found" for every command.
+        detail = (
+            f"{resp.request.url.copy_with(query=None)} is no route of the farm's (404 Not Found): "
+            "CLFARM_URL (or --url) is the farm's address without a path, e.g. http://127.0.0.1:8000"
+        )
+    raise FarmError(resp.status_code, detail, errors)
 
 
 def _seg(value: object) -> str:

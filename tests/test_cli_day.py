@@ -71,3 +71,13 @@ def test_status_of_a_state_that_does_not_exist_names_the_option(api_farm):
     said = " ".join(r.output.split())
     assert r.exit_code == 2 and "--state" in said and "query.status" not in said and "cancelled" in said, said
     assert clfarm_in_process("status", "--state", "done", env={"CLFARM_URL": api_farm.url}).exit_code == 0
+
+
+def test_a_farm_url_with_a_path_says_what_the_url_should_be(api_farm):
+    """CLFARM_URL=http://host:8000/v1 (the API's prefix pasted in) made every command print `Not Found`
+    and exit 2, with nothing to say that the URL was wrong: a job id looked missing."""
+    r = clfarm_in_process("status", env={"CLFARM_URL": api_farm.url + "/v1"})
+    said = " ".join(r.output.split())
+    assert r.exit_code == 2 and "/v1/v1/jobs" in said and "without a path" in said, said
+    gone = clfarm_in_process("status", "ffffffffffff", env={"CLFARM_URL": api_farm.url})  # a farm's own 404 stays its own
+    assert gone.exit_code == 2 and "job ffffffffffff not found" in " ".join(gone.output.split()), gone.output
