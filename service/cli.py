@@ -182,6 +182,10 @@ def _fail_on_errors(fn):
             console.print(str(e), style="red", markup=False, highlight=False)
             raise typer.Exit(EXIT_BAD_INPUT) from None
         except SceneError as e:
+            if all(m.startswith("-") for m in e.messages):  # an option's value (--resolution 64, --camera x, -D n=1): the scene is fine
+                for m in e.messages:
+                    console.print(m, style="red", markup=False, highlight=False)
+                raise typer.Exit(EXIT_BAD_INPUT) from None
             console.print("[red]the scene is invalid:[/]")
             for m in e.messages:
                 console.print(f"  {m}", markup=False, highlight=False)

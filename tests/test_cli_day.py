@@ -7,7 +7,7 @@ jobs stay queued), or renders in process with real kernels.
 
 from __future__ import annotations
 
-from farm_fixtures import api_farm, tiny_scene  # noqa: F401
+from farm_fixtures import REPO, api_farm, tiny_scene  # noqa: F401
 from inprocess_cli import clfarm_in_process
 
 
@@ -81,3 +81,17 @@ def test_a_farm_url_with_a_path_says_what_the_url_should_be(api_farm):
     assert r.exit_code == 2 and "/v1/v1/jobs" in said and "without a path" in said, said
     gone = clfarm_in_process("status", "ffffffffffff", env={"CLFARM_URL": api_farm.url})  # a farm's own 404 stays its own
     assert gone.exit_code == 2 and "job ffffffffffff not found" in " ".join(gone.output.split()), gone.output
+
+
+def test_an_import_option_value_that_is_wrong_is_not_called_an_invalid_scene(tmp_path):
+    """`render plane.gltf --resolution 64` and `--camera nosuch` printed `the scene is invalid:` above
+    the option's message: a TD looked for a mistake in a file that had none."""
+    gltf = REPO / "examples" / "import" / "quad_and_light.gltf"
+    for option in (("--resolution", "64"), ("--camera", "nosuch")):
+        r = clfarm_in_process("render", gltf, "-o", tmp_path / "out.exr", "--in-process", *option)
+        said = " ".join(r.output.split())
+        assert r.exit_code == 2 and said.startswith(option[0]) and "scene is invalid" not in said, said
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"camera": {"eye": [0, 0, 1], "target": [0, 0, 0], "fov": 40}, "film": {"width": 0, "height": 8}}')
+    r = clfarm_in_process("render", bad, "-o", tmp_path / "out.exr", "--in-process")  # a scene's own mistake: as before
+    assert r.exit_code == 2 and "the scene is invalid" in r.output and "film.width" in r.output, r.output
