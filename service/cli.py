@@ -633,12 +633,15 @@ def retry(
     ctx: typer.Context,
     job: str = typer.Argument(...),
     frame: int | None = typer.Option(None, "--frame", help="render this frame of a sequence again (the scene's frame number)"),
+    wait: bool = typer.Option(False, "--wait", help="watch until the job ends (exit 0 once it is done)"),
 ):
     """Requeue the unfinished tiles of a failed or cancelled job; with --frame, one frame of a sequence
     (its unfinished tiles, or all of them when it is done)."""
     with _client(_settings(ctx)) as client:
         res = client.retry(job) if frame is None else client.retry_frame(job, frame)
         out.print(f"{job} {res['state']}")
+        if wait:  # as submit --wait: a script's `retry && fetch` had to poll status in between
+            raise typer.Exit(_report_end(_watch(client, job)))
 
 
 @app.command()
@@ -681,6 +684,7 @@ def refine(
     ctx: typer.Context,
     job: str = typer.Argument(...),
     spp: str = typer.Option(..., "--spp", help="+N: add N samples per pixel; N: refine to N in all"),
+    wait: bool = typer.Option(False, "--wait", help="watch until the job ends (exit 0 once it is done)"),
 ):
     """Render a done job on to more samples per pixel; only the new samples are rendered (service/refine.py)."""
     import re
@@ -701,6 +705,8 @@ def refine(
             raise typer.Exit(2)
         done = client.refine(job, add)
         out.print(f"{job} {done['state']}: samples {done['first_sample']} to {done['spp']} per pixel")
+        if wait:
+            raise typer.Exit(_report_end(_watch(client, job)))
 
 
 @app.command()

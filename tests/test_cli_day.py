@@ -7,7 +7,7 @@ jobs stay queued), or renders in process with real kernels.
 
 from __future__ import annotations
 
-from farm_fixtures import REPO, api_farm, tiny_scene  # noqa: F401
+from farm_fixtures import REPO, api_farm, shared_farm, tiny_scene  # noqa: F401
 from inprocess_cli import clfarm_in_process
 
 
@@ -95,3 +95,27 @@ def test_an_import_option_value_that_is_wrong_is_not_called_an_invalid_scene(tmp
     bad.write_text('{"camera": {"eye": [0, 0, 1], "target": [0, 0, 0], "fov": 40}, "film": {"width": 0, "height": 8}}')
     r = clfarm_in_process("render", bad, "-o", tmp_path / "out.exr", "--in-process")  # a scene's own mistake: as before
     assert r.exit_code == 2 and "the scene is invalid" in r.output and "film.width" in r.output, r.output
+
+
+def test_refine_and_retry_wait_until_the_job_is_done(shared_farm):
+    """`submit --wait` watches to the end, `refine` and `retry` had no --wait: a script's
+    `clfarm refine J --spp +8 && clfarm fetch J` fetched the job mid-round (409) unless it polled."""
+    env = {"CLFARM_URL": shared_farm.url}
+    scene = tiny_scene(width=16, height=16, tile=8, spp=2, name="refine wait")
+    scene["animation"] = {
+        "start": 1,
+        "end": 2,
+        "tracks": [{"target": "camera.fov", "keys": [{"frame": 1, "value": 40}, {"frame": 2, "value": 45}]}],
+    }
+    jid = shared_farm.client.submit(scene)["id"]
+    assert shared_farm.wait_job(jid)["state"] == "done"
+    r = clfarm_in_process("retry", jid, "--frame", 2, "--wait", env=env)
+    assert r.exit_code == 0, r.output
+    assert shared_farm.client.job(jid, tiles=False)["state"] == "done"  # at once: --wait waited
+
+    still = shared_farm.client.submit(tiny_scene(width=16, height=16, tile=8, spp=2, name="refine wait still"))["id"]
+    assert shared_farm.wait_job(still)["state"] == "done"
+    r = clfarm_in_process("refine", still, "--spp", "+2", "--wait", env=env)
+    assert r.exit_code == 0, r.output
+    job = shared_farm.client.job(still, tiles=False)
+    assert job["state"] == "done" and job["spp"] == 4, job
