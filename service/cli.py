@@ -216,7 +216,7 @@ def _fail_on_errors(fn):
 
 
 # -- importing (glTF, Mitsuba XML: service/importers/cli_commands.py) --------------------------
-_RESOLUTION = typer.Option(None, "--resolution", help="importing: the film's WxH (e.g. 640x480)")
+_RESOLUTION = typer.Option(None, "--resolution", help="the film's WxH (e.g. 64x64; a clfarm scene's crop scales with it)")
 _CAMERA = typer.Option(None, "--camera", help="importing: the camera (glTF) or sensor id (Mitsuba) to render")
 _INTEGRATOR = typer.Option(None, "--integrator", help="importing: path or photon instead of the file's integrator")
 _DEFINES = typer.Option(
@@ -242,15 +242,13 @@ _FPS = typer.Option(
 
 
 def _refuse_import_options(ctx: typer.Context, scene: Path) -> None:
-    """Exit 2 when options that act only on an import (--resolution, --camera, --integrator, -D, --fps)
-    come with a clfarm scene JSON: they were ignored, and `render mesh.json --resolution 64x64` rendered
-    the scene's own 320x240."""
+    """Exit 2 when options that act only on an import (--camera, --integrator, -D, --fps) come with a
+    clfarm scene JSON: they were ignored (--resolution, which was too, sets a clfarm scene's film now)."""
     if scene.suffix.lower() in (".gltf", ".glb", ".xml", ".obj"):  # (service.importers.FORMATS, not imported for a JSON)
         return
     given = [
         name
         for param, name in (
-            ("resolution", "--resolution"),
             ("camera", "--camera"),
             ("integrator", "--integrator"),
             ("defines", "-D"),
@@ -262,7 +260,7 @@ def _refuse_import_options(ctx: typer.Context, scene: Path) -> None:
     if given:
         said = (
             f"{', '.join(given)}: only for a file that is imported (.gltf, .glb, .xml, .obj); {scene} is a clfarm scene: "
-            "set its film, camera and integrator in the JSON (--spp and --frame apply to both)"
+            "set its camera and integrator in the JSON (--spp, --resolution and --frame apply to both)"
         )
         console.print(said, style="red", markup=False, highlight=False)
         raise typer.Exit(EXIT_BAD_INPUT)
@@ -302,12 +300,13 @@ def _submit(
     no_cache: bool = False,
     require_tags: str | None = None,
     frames: str | None = None,
+    resolution: str | None = None,
 ) -> dict:
     from .cli_frames import with_frames
     from .client import prepare_scene
     from .scene_files import apply_overrides, load_scene_file
 
-    data = with_frames(apply_overrides(load_scene_file(scene_path), spp), frames)
+    data = with_frames(apply_overrides(load_scene_file(scene_path), spp, resolution), frames)
     data = prepare_scene(data, scene_path.parent, client, settings.limits, allow_outside=allow_outside)
     return client.submit(data, priority=priority, client_token=client_token, no_cache=no_cache, require_tags=require_tags)
 
@@ -453,7 +452,7 @@ def submit(
             options = options_of(spp, resolution, camera, integrator, defines, fps)
             res = submit_importable(client, scene, options, settings.limits, priority, client_token, require_tags)
         else:
-            res = _submit(settings, client, scene, priority, spp, client_token, allow_outside, no_cache, require_tags, frames)
+            res = _submit(settings, client, scene, priority, spp, client_token, allow_outside, no_cache, require_tags, frames, resolution)
             _show_job_warnings(res)  # (what the farm's mesh readers left out, naming the shape and line)
         out.print(res["id"])
         if wait:
@@ -1168,10 +1167,10 @@ def render(
     """Render a scene to an EXR (a .gltf/.glb/.xml/.obj is imported first): through the configured farm, or a temporary local one."""
     settings = _settings(ctx)
     _refuse_import_options(ctx, scene)
-    if scene.suffix.lower() == ".json" and not (resolution or camera or integrator or defines):
+    if scene.suffix.lower() == ".json" and not (camera or integrator or defines):
         # a clfarm scene without import options: the importers (glTF, Mitsuba; ~a third of
         # the CLI's start-up imports) have nothing to do, so they are not imported
-        _render(settings, scene, output, spp, preview, in_process, n_workers, frame, allow_outside)
+        _render(settings, scene, output, spp, preview, in_process, n_workers, frame, allow_outside, resolution)
         return
     from .importers.cli_commands import importable, options_of
 
@@ -1189,11 +1188,12 @@ def _render(
     n_workers: int,
     frame: int | None,
     allow_outside: bool,
+    resolution: str | None = None,
 ) -> None:
     from .output_files import check_writable
     from .scene_files import apply_overrides, check_named_files, load_scene_file
 
-    data = apply_overrides(load_scene_file(scene), spp)
+    data = apply_overrides(load_scene_file(scene), spp, resolution)  # (an import's --resolution: set by its importer)
     startup_timeline.mark("scene file read")
     # the device opens and the last render's programs build from here, while the scene is checked; the
     # scene models (service.scene: ~0.07 s of imports, the GIL held) are imported only after the head

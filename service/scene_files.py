@@ -1,6 +1,6 @@
 """A scene file and the files it names, read from disk: no HTTP, no farm.
 
-`load_scene_file` reads the JSON, `apply_overrides` sets ``--spp``, and
+`load_scene_file` reads the JSON, `apply_overrides` sets ``--spp`` and ``--resolution``, and
 `check_named_files` refuses (naming each field) every mesh, texture or volume
 file that resolves outside the scene file's folder (``..``, an absolute path,
 a symlink) or cannot be read, unless the caller allows the outside ones. The
@@ -13,6 +13,7 @@ from __future__ import annotations
 import copy
 import json
 from pathlib import Path
+from typing import Any
 
 
 def load_scene_file(path: Path) -> dict:
@@ -34,13 +35,45 @@ def load_scene_file(path: Path) -> dict:
         raise SceneError([f"scene is not valid JSON: {e}"]) from None
 
 
-def apply_overrides(data: dict, spp: int | None = None) -> dict:
+def apply_overrides(data: dict, spp: int | None = None, resolution: str | None = None) -> dict:
+    """The scene with the CLI's ``--spp`` and ``--resolution WxH`` (a film ``crop`` scaled with it, so that
+    a quick look at a lower resolution is of the same region); the result is validated as any scene."""
     data = copy.deepcopy(data)
     if spp is not None:
         integrator = data.setdefault("integrator", {})
         if isinstance(integrator, dict):
             integrator["spp"] = spp
+    film = data.get("film")
+    if resolution is not None and isinstance(film, dict):
+        width, height = parse_resolution(resolution)
+        crop, w0, h0 = film.get("crop"), film.get("width"), film.get("height")
+        film["width"], film["height"] = width, height
+        box: list[Any] = [crop.get(k) for k in ("x0", "y0", "x1", "y1")] if isinstance(crop, dict) else []
+        if isinstance(crop, dict) and _ints(box, 0) and isinstance(w0, int) and isinstance(h0, int) and _ints([w0, h0], 1):
+            # outward to whole pixels, at least one (a crop the scene has wrong is left as it is, for validation to name)
+            b = [int(v) for v in box]
+            x0, y0 = min(b[0] * width // w0, width - 1), min(b[1] * height // h0, height - 1)
+            x1, y1 = min(-(-b[2] * width // w0), width), min(-(-b[3] * height // h0), height)
+            crop.update(x0=x0, y0=y0, x1=max(x1, x0 + 1), y1=max(y1, y0 + 1))
     return data
+
+
+def _ints(values: list, least: int) -> bool:
+    return len(values) > 0 and all(isinstance(v, int) and not isinstance(v, bool) and v >= least for v in values)
+
+
+def parse_resolution(text: str, where: str = "--resolution") -> tuple[int, int]:
+    """``WxH`` as (width, height), or a SceneError naming ``where``."""
+    parts = text.lower().split("x")
+    try:
+        w, h = int(parts[0]), int(parts[1])
+        if len(parts) != 2 or w < 1 or h < 1:
+            raise ValueError
+    except (ValueError, IndexError):
+        from .scene import SceneError
+
+        raise SceneError([f"{where}: '{text}' is not WxH (e.g. 640x480)"]) from None
+    return w, h
 
 
 def outside_folder_message(where: str, name: str, folder: Path, resolved: Path) -> str:

@@ -119,3 +119,32 @@ def test_refine_and_retry_wait_until_the_job_is_done(shared_farm):
     assert r.exit_code == 0, r.output
     job = shared_farm.client.job(still, tiles=False)
     assert job["state"] == "done" and job["spp"] == 4, job
+
+
+def test_resolution_sets_a_clfarm_scenes_film_for_a_quick_look(tmp_path, api_farm):
+    """`render shot.json --resolution 64x64` was refused (only for imports): a TD iterating on a JSON
+    scene edited its film for every look at a lower resolution, as Arnold's `kick -r W H` and
+    Houdini's `husk --res W H` spare them. The crop scales with the film (the same region)."""
+    import json
+
+    from service.imaging.exr import read_exr
+
+    scene = tiny_scene(width=64, height=32, spp=2)
+    path = tmp_path / "shot.json"
+    path.write_text(json.dumps(scene))
+    r = clfarm_in_process("render", path, "-o", tmp_path / "small.exr", "--in-process", "--resolution", "16x8")
+    assert r.exit_code == 0, r.output
+    channels, _ = read_exr(tmp_path / "small.exr")
+    assert channels["R"].shape == (8, 16)
+    assert json.loads(path.read_text()) == scene  # the file as it was
+
+    scene["film"]["crop"] = {"x0": 16, "y0": 8, "x1": 33, "y1": 24}
+    path.write_text(json.dumps(scene))
+    jid = clfarm_in_process("submit", path, "--resolution", "32x16", env={"CLFARM_URL": api_farm.url}).stdout.split()[0]
+    film = api_farm.client.http.get(f"/v1/jobs/{jid}/scene").json()["film"]
+    assert (film["width"], film["height"]) == (32, 16)
+    assert film["crop"] == {"x0": 8, "y0": 4, "x1": 17, "y1": 12}  # outward to whole pixels: 16.5 -> 17
+    api_farm.client.delete(jid)
+
+    bad = clfarm_in_process("render", path, "-o", tmp_path / "x.exr", "--in-process", "--resolution", "64")
+    assert bad.exit_code == 2 and "--resolution: '64' is not WxH" in " ".join(bad.output.split()), bad.output

@@ -132,15 +132,15 @@ def test_logs_of_a_job_without_log_lines_says_so(api_farm):
 @pytest.mark.parametrize(
     "options, named",
     [
-        (["--resolution", "64x64"], "--resolution"),
         (["--camera", "main", "-D", "spp=4"], "--camera, -D"),
         (["--integrator", "photon"], "--integrator"),
         (["--fps", "30"], "--fps"),
     ],
 )
 def test_import_options_with_a_clfarm_scene_json_are_exit_2_naming_them(tmp_path, command, options, named):
-    """`clfarm render mesh.json --resolution 64x64` rendered the scene's own 320x240: the import
-    options were ignored without a word for a clfarm scene JSON."""
+    """`clfarm render mesh.json --camera main` rendered the scene's own camera: the import options were
+    ignored without a word for a clfarm scene JSON (--resolution, ignored too then, sets its film now:
+    tests/test_cli_day.py)."""
     scene = tmp_path / "tiny.json"
     scene.write_text(json.dumps(tiny_scene(name="json")))
     extra = ["-o", tmp_path / "out.exr", "--in-process"] if command == "render" else []

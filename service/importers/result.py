@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..scene import SceneError
 from .errors import ImportRefused
 
 INTEGRATORS = ("path", "photon")
@@ -73,14 +74,12 @@ class Options:
 
 
 def parse_resolution(text: str, where: str = "--resolution") -> tuple[int, int]:
-    parts = text.lower().split("x")
+    from ..scene_files import parse_resolution as parse  # (one parser: a clfarm scene's --resolution is read there)
+
     try:
-        w, h = int(parts[0]), int(parts[1])
-        if len(parts) != 2 or w < 1 or h < 1:
-            raise ValueError
-    except (ValueError, IndexError):
-        raise ImportRefused(f"{where}: '{text}' is not WxH (e.g. 640x480)") from None
-    return w, h
+        return parse(text, where)
+    except SceneError as e:
+        raise ImportRefused(e.messages) from None
 
 
 def parse_defines(items: list[str] | None) -> dict[str, str]:
