@@ -5758,7 +5758,7 @@ components:
           title: Tile Size
           type: integer
         filter:
-          description: the pixel reconstruction filter (sizes in pixels)
+          description: 'the pixel reconstruction filter (sizes in pixels); with `denoise` and no filter given, {"type": "box"}'
           discriminator:
             mapping:
               box: '#/components/schemas/BoxFilter'
@@ -5788,9 +5788,9 @@ components:
         denoise:
           default: false
           description: 'also store the frame denoised by Intel Open Image Denoise (guided by the albedo and normal AOVs) as
-            the EXR channels denoised.R/G/B; R G B A stay as rendered. Works best with filter {"type": "box"}: a wider filter
-            spreads each sample''s noise over its neighbours, which the denoiser keeps as detail. Needs pyoidn where the frame
-            is assembled'
+            the EXR channels denoised.R/G/B; R G B A stay as rendered. Works best with filter {"type": "box"}, the filter
+            when none is given: a wider filter spreads each sample''s noise over its neighbours, which the denoiser keeps
+            as detail. Needs pyoidn where the frame is assembled'
           title: Denoise
           type: boolean
       required:

@@ -178,6 +178,21 @@ def test_the_option_round_trips_through_the_contract():
     assert any(m.startswith("film.denoise") for m in e.value.messages), e.value.messages
 
 
+def test_denoise_without_a_filter_given_reconstructs_with_the_box_it_wants():
+    """film.denoise with the default Gaussian filter gave the denoiser noise spread over neighbouring
+    pixels (kept as detail) without a word; the docs' "use box with it" was the only hint. Now a film
+    that asks for the denoiser and names no filter gets the box; one that names a filter keeps it."""
+    scene = tiny_scene(width=8, height=8, spp=1)
+    del scene["film"]["filter"]
+    assert validate_scene(scene).film.filter.type == "gaussian"  # the default, without denoise
+    scene["film"]["denoise"] = True
+    boxed = validate_scene(scene)
+    assert boxed.film.filter.type == "box" and boxed.film.filter.radius == 0.5
+    assert validate_scene(boxed.canonical_json()).sha256() == boxed.sha256()  # the stored scene is the same scene
+    scene["film"]["filter"] = {"type": "gaussian"}
+    assert validate_scene(scene).film.filter.type == "gaussian"  # asked for: kept
+
+
 @needs_oidn
 def test_a_farm_job_with_film_denoise_has_the_layer(farm_factory, tmp_path):
     farm = farm_factory(workers=1)

@@ -103,17 +103,31 @@ class Film(ContractModel):
         le=1024,
         description="edge in pixels of the square tiles (one farm task each); the last column and row of tiles may be narrower",
     )
-    filter: Filter = Field(default_factory=GaussianFilter, description="the pixel reconstruction filter (sizes in pixels)")
+    filter: Filter = Field(
+        default_factory=GaussianFilter,
+        description='the pixel reconstruction filter (sizes in pixels); with `denoise` and no filter given, {"type": "box"}',
+    )
     crop: Crop | None = Field(default=None, description="render and store only this pixel rectangle (the EXR's data window)")
     half: bool = Field(default=False, description="store the EXR colour channels as half floats")
     denoise: bool = Field(
         default=False,
         description=(
             "also store the frame denoised by Intel Open Image Denoise (guided by the albedo and normal AOVs) as the EXR channels"
-            ' denoised.R/G/B; R G B A stay as rendered. Works best with filter {"type": "box"}: a wider filter spreads'
-            " each sample's noise over its neighbours, which the denoiser keeps as detail. Needs pyoidn where the frame is assembled"
+            ' denoised.R/G/B; R G B A stay as rendered. Works best with filter {"type": "box"}, the filter when none is given:'
+            " a wider filter spreads each sample's noise over its neighbours, which the denoiser keeps as detail. Needs pyoidn"
+            " where the frame is assembled"
         ),
     )
+
+    @model_validator(mode="after")
+    def _denoised_box(self) -> Film:
+        # the filter the denoiser wants when none is asked for: the default Gaussian spread each sample's
+        # noise over its neighbours, which the denoiser kept as detail, and nothing said so (a denoised
+        # look at the default film was blotchy; the description above was the only hint)
+        if self.denoise and "filter" not in self.model_fields_set:
+            self.filter = BoxFilter()
+            self.model_fields_set.add("filter")  # (so that a dump of the scene, validated again, is the same scene)
+        return self
 
     @model_validator(mode="after")
     def _check_size(self, info: ValidationInfo) -> Film:
