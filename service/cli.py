@@ -608,14 +608,16 @@ def fetch(
             size = client.fetch_image(job, output)  # a still, as ever
             if preview:
                 client.fetch_preview(job, preview)
-            console.print(f"wrote {output} ({size} bytes)")
+            console.print(f"wrote {output} ({size} bytes)" + (f" and {preview}" if preview else ""), highlight=False)
             return
         written = fetch_frames(client, job, output, frame, preview)
         total = sum(size for _, size in written)
+        # the previews named too: the line was the same with --preview as without, as if none was written
+        pngs = f" and their previews ({preview})" if preview and len(written) > 1 else f" and {preview}" if preview else ""
         if len(written) == 1:  # (it said "wrote 1 frame(s): f12.exr .. f12.exr")
-            console.print(f"wrote {written[0][0]} ({total} bytes)", highlight=False)
+            console.print(f"wrote {written[0][0]} ({total} bytes)" + pngs, highlight=False)
         else:
-            console.print(f"wrote {len(written)} frame(s): {written[0][0]} .. {written[-1][0]} ({total} bytes)", highlight=False)
+            console.print(f"wrote {len(written)} frame(s): {written[0][0]} .. {written[-1][0]} ({total} bytes)" + pngs, highlight=False)
 
 
 @app.command()
@@ -1055,7 +1057,7 @@ def _render_in_process(settings: Settings, scene, output: Path, preview: Path | 
         startup_timeline.mark("image written")
     except OSError as e:
         raise OutputPathError(f"the rendered image could not be written ({e.strerror or e})") from None
-    console.print(f"wrote {output} in {seconds:.2f} s")
+    console.print(f"wrote {output}" + (f" and {preview}" if preview else "") + f" in {seconds:.2f} s", highlight=False)
     _exit_at_once.armed = True
 
 
@@ -1142,7 +1144,8 @@ def _render_on_farm(
             client.fetch_image(res["id"], output)
             if preview:
                 client.fetch_preview(res["id"], preview)
-            console.print(f"wrote {output} (job {res['id']}, {job.get('render_seconds') or 0:.2f} s on the farm)")
+            pngs = f" and {preview}" if preview else ""
+            console.print(f"wrote {output}{pngs} (job {res['id']}, {job.get('render_seconds') or 0:.2f} s on the farm)", highlight=False)
         return code
 
 

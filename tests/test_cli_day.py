@@ -148,3 +148,21 @@ def test_resolution_sets_a_clfarm_scenes_film_for_a_quick_look(tmp_path, api_far
 
     bad = clfarm_in_process("render", path, "-o", tmp_path / "x.exr", "--in-process", "--resolution", "64")
     assert bad.exit_code == 2 and "--resolution: '64' is not WxH" in " ".join(bad.output.split()), bad.output
+
+
+def test_the_wrote_line_names_the_preview_too(shared_farm, tmp_path):
+    """`render --preview P` and `fetch --preview P` printed the same `wrote OUT.exr ...` line as
+    without it: nothing said the preview had been written, or where."""
+    import json
+
+    scene = tiny_scene(width=16, height=16, tile=8, spp=2, name="wrote line")
+    path = tmp_path / "shot.json"
+    path.write_text(json.dumps(scene))
+    r = clfarm_in_process("render", path, "-o", tmp_path / "a.exr", "--preview", tmp_path / "a.png", "--in-process")
+    flat = "".join  # (rich folds a long path at the console's width: compared without whitespace)
+    assert r.exit_code == 0 and flat(f"wrote {tmp_path / 'a.exr'} and {tmp_path / 'a.png'} in ".split()) in flat(r.stderr.split()), r.stderr
+    jid = shared_farm.client.submit(scene)["id"]
+    assert shared_farm.wait_job(jid)["state"] == "done"
+    f = clfarm_in_process("fetch", jid, "-o", tmp_path / "b.exr", "--preview", tmp_path / "b.png", env={"CLFARM_URL": shared_farm.url})
+    assert f.exit_code == 0 and flat(f"and {tmp_path / 'b.png'}".split()) in flat(f.stderr.split()), f.stderr
+    assert (tmp_path / "a.png").stat().st_size > 0 and (tmp_path / "b.png").stat().st_size > 0
