@@ -1205,9 +1205,13 @@ def _render(
     with startup_gc.paused():
         head_start = _InProcessHeadStart() if in_process else None
         if frame is not None:  # frame K as a still scene (validated; without --frame the document is one); every path below renders stills
+            from .scene import SceneError
             from .scene.frame_document import frame_document
 
-            data = frame_document(data, frame, settings.limits)
+            try:
+                data = frame_document(data, frame, settings.limits)
+            except SceneError as e:  # (the option's value, not the scene: "frame: 9 is outside ..." read as the scene's field)
+                raise SceneError([f"--{m}" if m.startswith("frame: ") else m for m in e.messages]) from None
         if head_start is not None:
             head_start.begin_with(data, scene.parent, allow_outside)
         from .scene import validate_scene
@@ -1215,6 +1219,17 @@ def _render(
         # A bad scene, or a file it names that is missing or outside its folder, fails here, before any farm starts.
         validated = validate_scene(data, settings.limits)
     startup_timeline.mark("scene validated")
+    anim = validated.animation
+    if frame is None and anim is not None and anim.frame_count() > 1:
+        # which frame, and how: in process it rendered the first frame (the seed as written: not the sequence's
+        # frame 1), through a farm the whole sequence, then refused to write -o (exit 2) once it was done
+        from .frame_ranges import FrameRangeError
+
+        frames = f"{anim.start}-{anim.end}" + (f"x{anim.step}" if anim.step != 1 else "")
+        raise FrameRangeError(
+            f"{scene} is an animation of {anim.frame_count()} frames ({frames}): render one with --frame K, or the sequence "
+            f"with `clfarm submit {scene}` and `clfarm fetch JOB -o 'out/shot.####.exr'`"
+        )
     check_named_files(validated, scene.parent, allow_outside=allow_outside)
     # and the files it writes, before a render that could take minutes is lost at its end
     # a farm's files are downloaded as they are (EXR, PNG); in process any format OpenImageIO writes
