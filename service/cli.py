@@ -639,6 +639,10 @@ def retry(
     """Requeue the unfinished tiles of a failed or cancelled job; with --frame, one frame of a sequence
     (its unfinished tiles, or all of them when it is done)."""
     with _client(_settings(ctx)) as client:
+        if frame is not None:
+            from .cli_frames import check_frame
+
+            check_frame(job, client.job(job, tiles=False), frame)
         res = client.retry(job) if frame is None else client.retry_frame(job, frame)
         out.print(f"{job} {res['state']}")
         if wait:  # as submit --wait: a script's `retry && fetch` had to poll status in between

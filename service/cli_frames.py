@@ -23,6 +23,16 @@ def with_frames(data: dict, frames: str | None) -> dict:
     return apply_range(data, parse_range(frames))
 
 
+def check_frame(job_id: str, job: dict, frame: int) -> None:
+    """`FrameRangeError` naming --frame unless ``frame`` is one of the job's (the frames written as --frames
+    takes them: fetch said "frames 1..6", retry the API's "frame: 9 ... (frames 1-6)")."""
+    numbers = frame_numbers(job)
+    if frame not in numbers:
+        step = int(job.get("frame_step") or 1)
+        frames = f"{numbers[0]}-{numbers[-1]}" + (f"x{step}" if step != 1 and len(numbers) > 1 else "")
+        raise FrameRangeError(f"--frame: {frame} is not a frame of job {job_id} (frames {frames})")
+
+
 def fetch_frames(client, job_id: str, output: Path, frame: int | None, preview: Path | None) -> list[tuple[Path, int]]:
     """Write the frames asked for; (path, bytes) of each EXR written.
 
@@ -31,8 +41,7 @@ def fetch_frames(client, job_id: str, output: Path, frame: int | None, preview: 
     job = client.job(job_id, tiles=False)
     numbers = frame_numbers(job)
     if frame is not None:
-        if frame not in numbers:
-            raise FrameRangeError(f"--frame: {frame} is not a frame of job {job_id} (frames {numbers[0]}..{numbers[-1]})")
+        check_frame(job_id, job, frame)
         numbers = [frame]
     elif len(numbers) > 1 and not has_pattern(str(output)):
         raise FrameRangeError(

@@ -189,3 +189,19 @@ def test_render_of_an_animation_without_frame_says_which_and_how(tmp_path):
     said = " ".join(r.output.split())
     assert r.exit_code == 2 and said.startswith("--frame: 9 is outside the animation's frames 1-6"), said
     assert clfarm_in_process("render", path, "-o", out, "--in-process", "--frame", 6).exit_code == 0 and out.exists()
+
+
+def test_fetch_and_retry_of_a_frame_the_job_lacks_say_it_alike(api_farm):
+    """`fetch J --frame 9` said `--frame: 9 ... (frames 1..6)`, `retry J --frame 9` the API's
+    `frame: 9 ... (frames 1-6)`: two spellings of one mistake. Both now name --frame and the frames
+    as --frames writes them (a step too)."""
+    scene = tiny_scene(width=8, height=8, tile=8, spp=1)
+    keys = [{"frame": 1, "value": 40}, {"frame": 9, "value": 50}]
+    scene["animation"] = {"start": 2, "end": 8, "step": 2, "tracks": [{"target": "camera.fov", "keys": keys}]}
+    jid = api_farm.client.submit(scene)["id"]
+    env = {"CLFARM_URL": api_farm.url}
+    for command in (("fetch", jid, "-o", "/nonexistent/f.####.exr"), ("retry", jid)):
+        r = clfarm_in_process(*command, "--frame", 3, env=env)
+        said = " ".join(r.output.split())
+        assert r.exit_code == 2 and said == f"--frame: 3 is not a frame of job {jid} (frames 2-8x2)", said
+    api_farm.client.delete(jid)
