@@ -17,6 +17,8 @@ from typing import Any
 
 
 def load_scene_file(path: Path) -> dict:
+    """The JSON of a scene file; a SceneError naming the file where it is not JSON (``scene is not valid JSON`` did not
+    say which, where a script rendered several)."""
     try:
         return json.loads(Path(path).read_text())
     except OSError as e:
@@ -24,15 +26,15 @@ def load_scene_file(path: Path) -> dict:
     except json.JSONDecodeError as e:
         from .scene import SceneError
 
-        raise SceneError([f"scene is not valid JSON: {e.msg} at line {e.lineno} column {e.colno}"]) from None
+        raise SceneError([f"{path} is not valid JSON: {e.msg} at line {e.lineno} column {e.colno}"]) from None
     except UnicodeDecodeError as e:  # (a traceback, exit 1, before)
         from .scene import SceneError
 
-        raise SceneError([f"scene is not UTF-8 text (byte {e.start}: {e.reason})"]) from None
+        raise SceneError([f"{path} is not UTF-8 text (byte {e.start}: {e.reason})"]) from None
     except ValueError as e:  # an integer of more than 4300 digits (Python's int_max_str_digits): a traceback before
         from .scene import SceneError
 
-        raise SceneError([f"scene is not valid JSON: {e}"]) from None
+        raise SceneError([f"{path} is not valid JSON: {e}"]) from None
 
 
 def apply_overrides(data: dict, spp: int | None = None, resolution: str | None = None) -> dict:

@@ -205,3 +205,13 @@ def test_fetch_and_retry_of_a_frame_the_job_lacks_say_it_alike(api_farm):
         said = " ".join(r.output.split())
         assert r.exit_code == 2 and said == f"--frame: 3 is not a frame of job {jid} (frames 2-8x2)", said
     api_farm.client.delete(jid)
+
+
+def test_a_scene_file_that_is_not_json_is_named(tmp_path):
+    """`render bad.json` said `scene is not valid JSON: ... at line 1 column 2`: which file, in a script
+    that renders a shot's several, it did not say."""
+    bad = tmp_path / "shot_010.json"
+    bad.write_text("{bad")
+    r = clfarm_in_process("render", bad, "-o", tmp_path / "o.exr", "--in-process")
+    said = "".join(r.output.split())  # (rich folds a long path)
+    assert r.exit_code == 2 and "".join(f"{bad} is not valid JSON: Expecting property name".split()) in said, r.output
