@@ -215,3 +215,16 @@ def test_a_scene_file_that_is_not_json_is_named(tmp_path):
     r = clfarm_in_process("render", bad, "-o", tmp_path / "o.exr", "--in-process")
     said = "".join(r.output.split())  # (rich folds a long path)
     assert r.exit_code == 2 and "".join(f"{bad} is not valid JSON: Expecting property name".split()) in said, r.output
+
+
+def test_the_frames_listing_from_a_frame_the_job_lacks_names_the_parameter(api_farm):
+    """`GET /v1/jobs/J/frames?from=9` answered 404 `frame: 9 is not a frame ...`: the route has no
+    `frame`; its parameter is `from` (docs/big-jobs.md), named as the 422s name theirs."""
+    scene = tiny_scene(width=8, height=8, tile=8, spp=1)
+    scene["animation"] = {"start": 1, "end": 3, "tracks": [{"target": "camera.fov", "keys": [{"frame": 1, "value": 40}]}]}
+    jid = api_farm.client.submit(scene)["id"]
+    r = api_farm.client.http.get(f"/v1/jobs/{jid}/frames", params={"from": 9})
+    assert r.status_code == 404 and r.json()["detail"] == f"query.from: 9 is not a frame of job {jid} (frames 1-3)", r.json()
+    one = api_farm.client.http.get(f"/v1/jobs/{jid}/frames/9")  # the frame's own route: its path's frame, as before
+    assert one.status_code == 404 and one.json()["detail"].startswith("frame: 9 is not a frame"), one.json()
+    api_farm.client.delete(jid)

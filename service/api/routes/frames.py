@@ -36,10 +36,11 @@ def _range_text(job: Job) -> str:
     return f"{job.frame_start}-{last}" + (f"x{job.frame_step}" if job.frame_step != 1 else "")
 
 
-def _index_or_404(job: Job, frame: int) -> int:
+def _index_or_404(job: Job, frame: int, field: str = "frame") -> int:
+    """The frame's index in the job, or a 404 naming ``field``: the listing's ``query.from``, which it said was ``frame``."""
     i = frame_index(job, frame)
     if i is None:
-        raise ApiError(404, f"frame: {frame} is not a frame of job {job.id} (frames {_range_text(job)})")
+        raise ApiError(404, f"{field}: {frame} is not a frame of job {job.id} (frames {_range_text(job)})")
     return i
 
 
@@ -80,7 +81,7 @@ def list_frames(
     """The job's frames in order, with their state and tile counts: every frame of a job of up to 50000 tiles;
     a bigger job's in pages of up to 50000 tiles' worth of frames (``next``)."""
     job = _job_or_404(farm, job_id, tiles=False, user=user)
-    first = 0 if start is None else _index_or_404(job, start)
+    first = 0 if start is None else _index_or_404(job, start, "query.from")
     last = min(job.frames, first + frames_page_size(job, limit))
     frames = _frames(farm, job, list(range(first, last)))
     nxt = job.frame_start + last * job.frame_step if last < job.frames else None
