@@ -152,7 +152,17 @@ def _exit_on_farm_error(e: Exception) -> None:
                 console.print(f"  {m}", markup=False, highlight=False)
         raise typer.Exit(EXIT_BAD_INPUT if 400 <= e.status < 500 else EXIT_UNREACHABLE) from None
     if httpx is not None and isinstance(e, httpx.TransportError):
-        console.print(f"[red]cannot reach the farm[/]: {e}")
+        # where it looked, and what to do: "cannot reach the farm: [Errno 111] Connection refused" named
+        # neither, and a stale CLFARM_URL (a farm stopped, another port) looked like a farm that is down
+        try:
+            url = e.request.url
+            where = f" at {url.scheme}://{url.netloc.decode()}"
+        except RuntimeError:  # (an error raised before its request was made)
+            where = ""
+        console.print(
+            f"[red]cannot reach the farm[/]{where}: {e} (is it running? `clfarm up` starts one; CLFARM_URL or --url names it)",
+            highlight=False,
+        )
         raise typer.Exit(EXIT_UNREACHABLE) from None
 
 
@@ -172,6 +182,10 @@ def _fail_on_errors(fn):
             console.print(str(e), style="red", markup=False, highlight=False)
             raise typer.Exit(EXIT_BAD_INPUT) from None
         except SceneError as e:
+            if all(m.startswith("-") for m in e.messages):  # an option's value (--resolution 64, --camera x, -D n=1): the scene is fine
+                for m in e.messages:
+                    console.print(m, style="red", markup=False, highlight=False)
+                raise typer.Exit(EXIT_BAD_INPUT) from None
             console.print("[red]the scene is invalid:[/]")
             for m in e.messages:
                 console.print(f"  {m}", markup=False, highlight=False)
@@ -202,7 +216,7 @@ def _fail_on_errors(fn):
 
 
 # -- importing (glTF, Mitsuba XML: service/importers/cli_commands.py) --------------------------
-_RESOLUTION = typer.Option(None, "--resolution", help="importing: the film's WxH (e.g. 640x480)")
+_RESOLUTION = typer.Option(None, "--resolution", help="the film's WxH (e.g. 64x64; a clfarm scene's crop scales with it)")
 _CAMERA = typer.Option(None, "--camera", help="importing: the camera (glTF) or sensor id (Mitsuba) to render")
 _INTEGRATOR = typer.Option(None, "--integrator", help="importing: path or photon instead of the file's integrator")
 _DEFINES = typer.Option(
@@ -228,15 +242,13 @@ _FPS = typer.Option(
 
 
 def _refuse_import_options(ctx: typer.Context, scene: Path) -> None:
-    """Exit 2 when options that act only on an import (--resolution, --camera, --integrator, -D, --fps)
-    come with a clfarm scene JSON: they were ignored, and `render mesh.json --resolution 64x64` rendered
-    the scene's own 320x240."""
+    """Exit 2 when options that act only on an import (--camera, --integrator, -D, --fps) come with a
+    clfarm scene JSON: they were ignored (--resolution, which was too, sets a clfarm scene's film now)."""
     if scene.suffix.lower() in (".gltf", ".glb", ".xml", ".obj"):  # (service.importers.FORMATS, not imported for a JSON)
         return
     given = [
         name
         for param, name in (
-            ("resolution", "--resolution"),
             ("camera", "--camera"),
             ("integrator", "--integrator"),
             ("defines", "-D"),
@@ -248,7 +260,7 @@ def _refuse_import_options(ctx: typer.Context, scene: Path) -> None:
     if given:
         said = (
             f"{', '.join(given)}: only for a file that is imported (.gltf, .glb, .xml, .obj); {scene} is a clfarm scene: "
-            "set its film, camera and integrator in the JSON (--spp and --frame apply to both)"
+            "set its camera and integrator in the JSON (--spp, --resolution and --frame apply to both)"
         )
         console.print(said, style="red", markup=False, highlight=False)
         raise typer.Exit(EXIT_BAD_INPUT)
@@ -288,12 +300,13 @@ def _submit(
     no_cache: bool = False,
     require_tags: str | None = None,
     frames: str | None = None,
+    resolution: str | None = None,
 ) -> dict:
     from .cli_frames import with_frames
     from .client import prepare_scene
     from .scene_files import apply_overrides, load_scene_file
 
-    data = with_frames(apply_overrides(load_scene_file(scene_path), spp), frames)
+    data = with_frames(apply_overrides(load_scene_file(scene_path), spp, resolution), frames)
     data = prepare_scene(data, scene_path.parent, client, settings.limits, allow_outside=allow_outside)
     return client.submit(data, priority=priority, client_token=client_token, no_cache=no_cache, require_tags=require_tags)
 
@@ -439,11 +452,22 @@ def submit(
             options = options_of(spp, resolution, camera, integrator, defines, fps)
             res = submit_importable(client, scene, options, settings.limits, priority, client_token, require_tags)
         else:
-            res = _submit(settings, client, scene, priority, spp, client_token, allow_outside, no_cache, require_tags, frames)
+            res = _submit(settings, client, scene, priority, spp, client_token, allow_outside, no_cache, require_tags, frames, resolution)
             _show_job_warnings(res)  # (what the farm's mesh readers left out, naming the shape and line)
         out.print(res["id"])
         if wait:
             raise typer.Exit(_report_end(_watch(client, res["id"])))
+
+
+JOB_STATES = ("queued", "running", "assembling", "done", "failed", "cancelled")
+"""service.jobs.JobState's values (not imported: pydantic's models are no start-up cost of `clfarm status`)."""
+
+
+def _job_state(value: str | None) -> str | None:
+    # checked here: the API's refusal named its own query parameter, `query.status`, not --state
+    if value is not None and value not in JOB_STATES:
+        raise typer.BadParameter(f"{value!r} is not a job state: {', '.join(JOB_STATES)}", param_hint="--state")
+    return value
 
 
 @app.command()
@@ -452,7 +476,10 @@ def status(
     ctx: typer.Context,
     job: str | None = typer.Argument(None, help="a job id; without it, the recent jobs"),
     state: str | None = typer.Option(
-        None, "--state", help="list only jobs in this state: queued, running, assembling, done, failed or cancelled"
+        None,
+        "--state",
+        callback=lambda v: _job_state(v),
+        help="list only jobs in this state: queued, running, assembling, done, failed or cancelled",
     ),
     limit: int = typer.Option(20, "--limit", min=1, max=500, help="list at most this many jobs, newest first"),
     as_json: bool = typer.Option(False, "--json", help="print the API's JSON"),
@@ -464,9 +491,12 @@ def status(
             if as_json:
                 out.print_json(json.dumps(page))
                 return
-            from rich.table import Table
+            from rich.table import Column, Table
 
-            table = Table("id", "name", "state", "priority", "tiles", "error")
+            # the id whole whatever the terminal's width: it is what every other command takes (a 70-column
+            # pane cut it to "d699172177…", which no command could be given)
+            ids = Column("id", no_wrap=True, min_width=max((len(j["id"]) for j in page["jobs"]), default=2))
+            table = Table(ids, "name", "state", "priority", "tiles", "error")
             for j in page["jobs"]:
                 c = j["counts"]
                 state = j["state"] + (" (suspended)" if j.get("suspended") else "")
@@ -578,14 +608,16 @@ def fetch(
             size = client.fetch_image(job, output)  # a still, as ever
             if preview:
                 client.fetch_preview(job, preview)
-            console.print(f"wrote {output} ({size} bytes)")
+            console.print(f"wrote {output} ({size} bytes)" + (f" and {preview}" if preview else ""), highlight=False)
             return
         written = fetch_frames(client, job, output, frame, preview)
         total = sum(size for _, size in written)
+        # the previews named too: the line was the same with --preview as without, as if none was written
+        pngs = f" and their previews ({preview})" if preview and len(written) > 1 else f" and {preview}" if preview else ""
         if len(written) == 1:  # (it said "wrote 1 frame(s): f12.exr .. f12.exr")
-            console.print(f"wrote {written[0][0]} ({total} bytes)", highlight=False)
+            console.print(f"wrote {written[0][0]} ({total} bytes)" + pngs, highlight=False)
         else:
-            console.print(f"wrote {len(written)} frame(s): {written[0][0]} .. {written[-1][0]} ({total} bytes)", highlight=False)
+            console.print(f"wrote {len(written)} frame(s): {written[0][0]} .. {written[-1][0]} ({total} bytes)" + pngs, highlight=False)
 
 
 @app.command()
@@ -602,12 +634,19 @@ def retry(
     ctx: typer.Context,
     job: str = typer.Argument(...),
     frame: int | None = typer.Option(None, "--frame", help="render this frame of a sequence again (the scene's frame number)"),
+    wait: bool = typer.Option(False, "--wait", help="watch until the job ends (exit 0 once it is done)"),
 ):
     """Requeue the unfinished tiles of a failed or cancelled job; with --frame, one frame of a sequence
     (its unfinished tiles, or all of them when it is done)."""
     with _client(_settings(ctx)) as client:
+        if frame is not None:
+            from .cli_frames import check_frame
+
+            check_frame(job, client.job(job, tiles=False), frame)
         res = client.retry(job) if frame is None else client.retry_frame(job, frame)
         out.print(f"{job} {res['state']}")
+        if wait:  # as submit --wait: a script's `retry && fetch` had to poll status in between
+            raise typer.Exit(_report_end(_watch(client, job)))
 
 
 @app.command()
@@ -650,6 +689,7 @@ def refine(
     ctx: typer.Context,
     job: str = typer.Argument(...),
     spp: str = typer.Option(..., "--spp", help="+N: add N samples per pixel; N: refine to N in all"),
+    wait: bool = typer.Option(False, "--wait", help="watch until the job ends (exit 0 once it is done)"),
 ):
     """Render a done job on to more samples per pixel; only the new samples are rendered (service/refine.py)."""
     import re
@@ -670,6 +710,8 @@ def refine(
             raise typer.Exit(2)
         done = client.refine(job, add)
         out.print(f"{job} {done['state']}: samples {done['first_sample']} to {done['spp']} per pixel")
+        if wait:
+            raise typer.Exit(_report_end(_watch(client, job)))
 
 
 @app.command()
@@ -981,7 +1023,7 @@ def _render_in_process(settings: Settings, scene, output: Path, preview: Path | 
         from . import __version__
         from .imaging.exr import write_frame
         from .imaging.preview import write_png
-        from .output_files import OutputPathError
+        from .output_files import OutputPathError, give_to_user
         from .scene import tile_grid
 
     startup_timeline.mark("worker imported")
@@ -1012,12 +1054,14 @@ def _render_in_process(settings: Settings, scene, output: Path, preview: Path | 
         startup_timeline.mark("frame assembled")
     try:  # (both checked before the render: what fails here is the disk itself, e.g. full)
         write_frame(output, image, scene, seconds, __version__)  # with film.denoise, the denoised layer too
+        give_to_user(output)
         if preview:
             write_png(preview, image)
+            give_to_user(preview)
         startup_timeline.mark("image written")
     except OSError as e:
         raise OutputPathError(f"the rendered image could not be written ({e.strerror or e})") from None
-    console.print(f"wrote {output} in {seconds:.2f} s")
+    console.print(f"wrote {output}" + (f" and {preview}" if preview else "") + f" in {seconds:.2f} s", highlight=False)
     _exit_at_once.armed = True
 
 
@@ -1104,7 +1148,8 @@ def _render_on_farm(
             client.fetch_image(res["id"], output)
             if preview:
                 client.fetch_preview(res["id"], preview)
-            console.print(f"wrote {output} (job {res['id']}, {job.get('render_seconds') or 0:.2f} s on the farm)")
+            pngs = f" and {preview}" if preview else ""
+            console.print(f"wrote {output}{pngs} (job {res['id']}, {job.get('render_seconds') or 0:.2f} s on the farm)", highlight=False)
         return code
 
 
@@ -1129,10 +1174,10 @@ def render(
     """Render a scene to an EXR (a .gltf/.glb/.xml/.obj is imported first): through the configured farm, or a temporary local one."""
     settings = _settings(ctx)
     _refuse_import_options(ctx, scene)
-    if scene.suffix.lower() == ".json" and not (resolution or camera or integrator or defines):
+    if scene.suffix.lower() == ".json" and not (camera or integrator or defines):
         # a clfarm scene without import options: the importers (glTF, Mitsuba; ~a third of
         # the CLI's start-up imports) have nothing to do, so they are not imported
-        _render(settings, scene, output, spp, preview, in_process, n_workers, frame, allow_outside)
+        _render(settings, scene, output, spp, preview, in_process, n_workers, frame, allow_outside, resolution)
         return
     from .importers.cli_commands import importable, options_of
 
@@ -1150,11 +1195,12 @@ def _render(
     n_workers: int,
     frame: int | None,
     allow_outside: bool,
+    resolution: str | None = None,
 ) -> None:
     from .output_files import check_writable
     from .scene_files import apply_overrides, check_named_files, load_scene_file
 
-    data = apply_overrides(load_scene_file(scene), spp)
+    data = apply_overrides(load_scene_file(scene), spp, resolution)  # (an import's --resolution: set by its importer)
     startup_timeline.mark("scene file read")
     # the device opens and the last render's programs build from here, while the scene is checked; the
     # scene models (service.scene: ~0.07 s of imports, the GIL held) are imported only after the head
@@ -1163,9 +1209,13 @@ def _render(
     with startup_gc.paused():
         head_start = _InProcessHeadStart() if in_process else None
         if frame is not None:  # frame K as a still scene (validated; without --frame the document is one); every path below renders stills
+            from .scene import SceneError
             from .scene.frame_document import frame_document
 
-            data = frame_document(data, frame, settings.limits)
+            try:
+                data = frame_document(data, frame, settings.limits)
+            except SceneError as e:  # (the option's value, not the scene: "frame: 9 is outside ..." read as the scene's field)
+                raise SceneError([f"--{m}" if m.startswith("frame: ") else m for m in e.messages]) from None
         if head_start is not None:
             head_start.begin_with(data, scene.parent, allow_outside)
         from .scene import validate_scene
@@ -1173,6 +1223,17 @@ def _render(
         # A bad scene, or a file it names that is missing or outside its folder, fails here, before any farm starts.
         validated = validate_scene(data, settings.limits)
     startup_timeline.mark("scene validated")
+    anim = validated.animation
+    if frame is None and anim is not None and anim.frame_count() > 1:
+        # which frame, and how: in process it rendered the first frame (the seed as written: not the sequence's
+        # frame 1), through a farm the whole sequence, then refused to write -o (exit 2) once it was done
+        from .frame_ranges import FrameRangeError
+
+        frames = f"{anim.start}-{anim.end}" + (f"x{anim.step}" if anim.step != 1 else "")
+        raise FrameRangeError(
+            f"{scene} is an animation of {anim.frame_count()} frames ({frames}): render one with --frame K, or the sequence "
+            f"with `clfarm submit {scene}` and `clfarm fetch JOB -o 'out/shot.####.exr'`"
+        )
     check_named_files(validated, scene.parent, allow_outside=allow_outside)
     # and the files it writes, before a render that could take minutes is lost at its end
     # a farm's files are downloaded as they are (EXR, PNG); in process any format OpenImageIO writes
