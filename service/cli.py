@@ -1185,6 +1185,20 @@ def render(
         _render(settings, imported, output, spp, preview, in_process, n_workers, frame, allow_outside)
 
 
+def _first_of_a_sequence(data: object) -> tuple[int, int, str] | None:
+    """(first frame, frame count, "start-end[xstep]") of a scene document's ``animation`` of more than one frame, read
+    from the document as written (before its validation, so that `--frame`'s path renders it); None for a still, or an
+    animation the validation will refuse (it names the field then)."""
+    anim = data.get("animation") if isinstance(data, dict) else None
+    if not isinstance(anim, dict):
+        return None
+    start, end, step = anim.get("start", 1), anim.get("end", 1), anim.get("step", 1)
+    if not all(type(v) is int for v in (start, end, step)) or step < 1 or end <= start:
+        return None
+    count = (end - start) // step + 1
+    return (start, count, f"{start}-{end}" + (f"x{step}" if step != 1 else "")) if count > 1 else None
+
+
 def _render(
     settings: Settings,
     scene: Path,
@@ -1206,6 +1220,17 @@ def _render(
     # scene models (service.scene: ~0.07 s of imports, the GIL held) are imported only after the head
     # start's threads have started, so that PoCL's builds and the mesh files' parse run beside them
     # (the collector paused meanwhile: what these imports and the validator build lives as long as the process)
+    if frame is None and (first := _first_of_a_sequence(data)) is not None:
+        # `render` makes one image: of an animation (a turntable, an imported glTF's clip), its first frame, as the
+        # sequence renders it (before: in process the seed as written, not the sequence's frame 1; through a farm the
+        # whole sequence, and then -o refused); said on stderr with how to render another or all of them
+        frame, (count, frames) = first[0], first[1:]
+        console.print(
+            f"{scene} is an animation of {count} frames ({frames}): rendering frame {frame} (another: --frame K; the "
+            f"sequence: `clfarm submit {scene}` and `clfarm fetch JOB -o 'out/shot.####.exr'`)",
+            markup=False,
+            highlight=False,
+        )
     with startup_gc.paused():
         head_start = _InProcessHeadStart() if in_process else None
         if frame is not None:  # frame K as a still scene (validated; without --frame the document is one); every path below renders stills
@@ -1223,17 +1248,6 @@ def _render(
         # A bad scene, or a file it names that is missing or outside its folder, fails here, before any farm starts.
         validated = validate_scene(data, settings.limits)
     startup_timeline.mark("scene validated")
-    anim = validated.animation
-    if frame is None and anim is not None and anim.frame_count() > 1:
-        # which frame, and how: in process it rendered the first frame (the seed as written: not the sequence's
-        # frame 1), through a farm the whole sequence, then refused to write -o (exit 2) once it was done
-        from .frame_ranges import FrameRangeError
-
-        frames = f"{anim.start}-{anim.end}" + (f"x{anim.step}" if anim.step != 1 else "")
-        raise FrameRangeError(
-            f"{scene} is an animation of {anim.frame_count()} frames ({frames}): render one with --frame K, or the sequence "
-            f"with `clfarm submit {scene}` and `clfarm fetch JOB -o 'out/shot.####.exr'`"
-        )
     check_named_files(validated, scene.parent, allow_outside=allow_outside)
     # and the files it writes, before a render that could take minutes is lost at its end
     # a farm's files are downloaded as they are (EXR, PNG); in process any format OpenImageIO writes

@@ -168,23 +168,29 @@ def test_the_wrote_line_names_the_preview_too(shared_farm, tmp_path):
     assert (tmp_path / "a.png").stat().st_size > 0 and (tmp_path / "b.png").stat().st_size > 0
 
 
-def test_render_of_an_animation_without_frame_says_which_and_how(tmp_path):
-    """`render shot.json -o out.exr` of a 6-frame turntable rendered frame 1 in process (with the seed as
-    written: not the sequence's frame 1) without a word, and through a farm the whole sequence, then
-    refused to write -o. Now it renders nothing and says how; --frame K's mistakes name --frame."""
+def test_render_of_an_animation_without_frame_renders_its_first_frame_as_the_sequence_does(tmp_path):
+    """`render shot.json -o out.exr` of a 6-frame turntable rendered frame 1 in process with the seed as written
+    (not the sequence's frame 1) without a word, and through a farm the whole sequence, then refused to write -o.
+    Now it renders the first frame exactly as `--frame 1` does (the sequence's frame 1) and says so on stderr, with
+    how to render another or the sequence; --frame K's mistakes name --frame."""
     import json
+
+    import OpenImageIO as oiio
 
     scene = tiny_scene(width=8, height=8, tile=8, spp=1)
     keys = [{"frame": 1, "value": 40}, {"frame": 6, "value": 50}]
     scene["animation"] = {"start": 1, "end": 6, "tracks": [{"target": "camera.fov", "keys": keys}]}
     path = tmp_path / "turntable.json"
     path.write_text(json.dumps(scene))
-    out = tmp_path / "out.exr"
-    for how in (["--in-process"], []):  # (no farm is started: the refusal comes first)
-        r = clfarm_in_process("render", path, "-o", out, *how)
-        said = " ".join(r.output.split())
-        assert r.exit_code == 2 and "an animation of 6 frames (1-6): render one with --frame K" in said and "clfarm submit" in said, said
-    assert not out.exists()
+    out, first = tmp_path / "out.exr", tmp_path / "first.exr"
+    r = clfarm_in_process("render", path, "-o", out, "--in-process")
+    said = " ".join(r.stderr.split())
+    assert (
+        r.exit_code == 0 and "an animation of 6 frames (1-6): rendering frame 1 (another: --frame K" in said and "clfarm submit" in said
+    ), said
+    assert clfarm_in_process("render", path, "-o", first, "--in-process", "--frame", 1).exit_code == 0
+    a, b = (oiio.ImageBuf(str(p)).get_pixels(oiio.FLOAT) for p in (out, first))
+    assert a.shape == b.shape and (a == b).all(), "the first frame, as the sequence renders it"
     r = clfarm_in_process("render", path, "-o", out, "--in-process", "--frame", 9)
     said = " ".join(r.output.split())
     assert r.exit_code == 2 and said.startswith("--frame: 9 is outside the animation's frames 1-6"), said
