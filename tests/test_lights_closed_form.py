@@ -210,6 +210,41 @@ def test_spot_light_irradiance_follows_the_falloff_in_closed_form():
     assert ((theta > beam + 2) & (theta < cutoff - 2) & lit).sum() > 100
 
 
+def test_a_narrow_spot_beside_a_stronger_point_light_is_picked_often_enough_and_stays_in_closed_form():
+    """Light selection is a defensive mixture (worker/scene_compile.py `selection_weights`): by power alone, a 5-8
+    degree spot beside a point light of 30x its power was picked once in ~30 samples, and the floor it lights was
+    lit by rare large samples (bench/scene_fuzz.py 8032, 8040, 9101: blocks 3.5-4.6x the noise against Mitsuba).
+    Now each of the two lights is picked at least a quarter of the time; the floor is still the sum of the two
+    closed forms (the estimator divides by the pmf it sampled with), and each pixel's noise in the spot is what a
+    pmf of ~0.27 gives (its relative rms ~0.2 at 64 spp; by power, 0.033: ~0.7)."""
+    from worker.scene_compile import compile_scene
+
+    h, I, cutoff, beam, film, W, Ip, xp = 1.5, 5.0, 8.0, 5.0, 1.0, 48, 0.5, 2.5
+    spot = {"type": "spot", "position": [0, h, 0], "direction": [0, -1, 0], "intensity": I, "cutoff_angle": cutoff, "beam_width": beam}
+    point = {"type": "point", "position": [xp, h, 0], "intensity": Ip}
+    d = floor_scene([spot, point], width=W, film=film, spp=64)
+    cs = compile_scene(validate_scene(d))
+    kinds, pmf = cs.lights[:, 0, 0], cs.lights[:, 0, 3].astype(np.float64)
+    spot_power = 2 * math.pi * (1 - 0.5 * (math.cos(math.radians(cutoff)) + math.cos(math.radians(beam)))) * I
+    by_power = spot_power / (spot_power + 4 * math.pi * Ip)
+    assert by_power < 0.04 and abs(pmf.sum() - 1) < 1e-6
+    assert pmf.min() > 0.25 and abs(pmf.min() - (0.5 * by_power + 0.25)) < 1e-5, (kinds, pmf)
+    rgba = render(d)
+    p = floor_points(W, film)
+    d2 = p[..., 0] ** 2 + p[..., 1] ** 2 + h * h
+    cos_t = h / np.sqrt(d2)
+    dp2 = (p[..., 0] - xp) ** 2 + p[..., 1] ** 2 + h * h
+    expected = (RHO / math.pi * (I * mitsuba_spot_falloff(cos_t, cutoff, beam) * cos_t / d2 + Ip * h / np.sqrt(dp2) / dp2)).mean(axis=-1)
+    in_spot = mitsuba_spot_falloff(cos_t, cutoff, beam).min(axis=-1) > 0.99  # whole pixels in the beam
+    assert in_spot.sum() > 80
+    got = rgba[..., 0]
+    assert abs(got[in_spot].mean() / expected[in_spot].mean() - 1) < 0.06  # (~3 sigma of ~110 pixels)
+    rel_rms = float(np.sqrt(np.mean((got[in_spot] / expected[in_spot] - 1) ** 2)))
+    assert rel_rms < 0.4, rel_rms  # (expected ~0.2; the power pmf: ~0.7)
+    outside = mitsuba_spot_falloff(cos_t, cutoff, beam).max(axis=-1) == 0  # the point light alone
+    np.testing.assert_allclose(got[outside].mean(), expected[outside].mean(), rtol=0.03)
+
+
 @pytest.mark.parametrize("tilt", [0.0, 35.0, 70.0])
 @pytest.mark.parametrize("radius", [0.0, 4.0])
 def test_directional_light_gives_E_cos_theta(tilt, radius):

@@ -916,7 +916,7 @@ def compile_scene(
     disks = moving_disks(scene, _disks(disk_parts), owner, ends)  # (a moving disk's segments: worker/bvh/disks.py)
     if on_geometry is not None:  # the BVH can start: what follows is shading data
         on_geometry(GeometryInput(triangles, spheres_a, pairs, ellipsoids, moving, moving_tris, alpha_masks, disks))
-    lights, power = _lights(scene, triangles, tri_info, spheres_a, sphere_info_a, emissions_a, envmap, disks)
+    lights, power, emitters = _lights(scene, triangles, tri_info, spheres_a, sphere_info_a, emissions_a, envmap, disks)
     # emitters that move over the shutter: their geometry at the steps, for light sampling at a sample's time
     moved = light_motion(lights, moving_tris, disks, moving, point_light_steps(scene, ends))
     mean = np.isfinite(moved.mean_area)
@@ -928,6 +928,7 @@ def compile_scene(
     # (one pass in numpy: a Python loop over the records took 0.5 s for 400k emitting triangles)
     found = np.nonzero(np.trunc(lights[:, 0, 0]) == LIGHT_ENVIRONMENT)[0]
     env = int(found[-1]) if len(found) else -1
+    power = selection_weights(power, emitters)
     total = float(power.sum())
     if len(lights) and total > 0.0:
         pmf = power / total
@@ -1081,9 +1082,10 @@ def envmap_mean_radiance(buffer: np.ndarray) -> np.ndarray:
 
 
 def _lights(scene, triangles, tri_info, spheres, sphere_info, emissions, envmap, disks=None):
-    """Light records (kernels/layout/lights.py: LIGHT, as (n, LIGHT_FLOAT4S, 4) float32) and their
-    powers; fills the light column of tri_info / sphere_info."""
-    recs, power = [], []
+    """Light records (kernels/layout/lights.py: LIGHT, as (n, LIGHT_FLOAT4S, 4) float32), their powers and
+    the emitter each belongs to (`selection_weights`: the triangles of one emission record are one emitter, every
+    other light is one of its own); fills the light column of tri_info / sphere_info."""
+    recs, power, emitters = [], [], []
     emitting = tri_info[:, 2] >= 0
     disks = disks if disks is not None else Disks.none()
     emitting[disks.triangle_ids()] = False  # a disk is one light (below), not its square's two triangles
@@ -1103,6 +1105,7 @@ def _lights(scene, triangles, tri_info, spheres, sphere_info, emissions, envmap,
         tri_info[emit_tris, 1] = np.arange(emit_tris.size, dtype=np.int32)
         recs.append(rec)
         power.append(lum * area * math.pi * sides)
+        emitters.append(np.unique(tri_info[emit_tris, 2], return_inverse=True)[1].reshape(-1))
     base = sum(len(r) for r in recs)
     if len(disks):
         rec, lum_area = _disk_lights(disks, tri_info, emissions, base)
@@ -1165,12 +1168,43 @@ def _lights(scene, triangles, tri_info, spheres, sphere_info, emissions, envmap,
         # (L the mean radiance of an image)
         power.append(np.array([4.0 * math.pi * math.pi * radius * radius * luminance(env_radiance)]))
     if not recs:
-        return np.zeros((0, LIGHT_FLOAT4S, 4), np.float32), np.zeros(0)
+        return np.zeros((0, LIGHT_FLOAT4S, 4), np.float32), np.zeros(0), np.zeros(0, np.int64)
+    # every record after the triangles' is an emitter of its own
+    first = int(emitters[0].max()) + 1 if emitters else 0
+    n_rest = sum(len(r) for r in recs) - (len(emitters[0]) if emitters else 0)
+    emitters.append(np.arange(first, first + n_rest, dtype=np.int64))
     # the records as the kernels index them: LIGHT_FLOAT4S float4 per light, joined as raw words (each
     # record was made by np.zeros, padding included: a structured concatenate and copy took 0.12 s for
     # 400k emitting triangles, for the same bytes)
     out = np.concatenate([r.view(np.float32).reshape(-1, LIGHT_FLOAT4S, 4) for r in recs])
-    return out, np.concatenate(power)
+    return out, np.concatenate(power), np.concatenate(emitters)
+
+
+# the share of the selection spread evenly over the emitters (`selection_weights`)
+EVEN_SHARE = 0.5
+
+
+def selection_weights(power: np.ndarray, emitters: np.ndarray) -> np.ndarray:
+    """The lights' selection weights (normalised by the caller into the pmf): half in proportion to their power, half
+    spread evenly over the emitters (each emitter's half share over its lights by their power), a defensive mixture.
+
+    By power alone a light of little power beside a strong one was picked so rarely that the region it lights was
+    lit by rare large samples: a 2-7 degree spot beside a point light 20x stronger (bench/scene_fuzz.py 8032, 8040,
+    8192, 9101: unbiased, blocks 3.5-4.6x the noise against Mitsuba, which picks its emitters uniformly). The mixture
+    keeps every emitter's pmf at least EVEN_SHARE / emitters and the strongest one's at least (1 - EVEN_SHARE) x its
+    power share, so its noise grows by at most 2x in variance; one emitter (a Cornell box's light, a mesh emitter of
+    many triangles) keeps exactly the power pmf. Lights of no power stay at 0 (never picked)."""
+    if not len(power):
+        return power
+    power = np.asarray(power, np.float64)
+    total = float(power.sum())
+    per_emitter = np.bincount(emitters, weights=power)
+    lit = per_emitter > 0.0
+    if total <= 0.0 or not np.isfinite(total) or lit.sum() <= 1:
+        return power
+    own = per_emitter[emitters]
+    within = np.divide(power, own, out=np.zeros_like(power), where=own > 0.0)
+    return (1.0 - EVEN_SHARE) * power / total + EVEN_SHARE * within / float(lit.sum())
 
 
 def _disk_lights(disks: Disks, tri_info: np.ndarray, emissions: np.ndarray, base: int) -> tuple[np.ndarray, np.ndarray]:
