@@ -133,7 +133,8 @@ def _session_user(value: str | None, farm: Farm) -> User | None:
     if not value:
         return None
     parts = value.split(".")
-    if len(parts) != 4 or parts[0] != _SESSION_VERSION or not parts[2].isdigit() or len(parts[2]) > 12:
+    # isascii too: a header is latin-1 text, whose superscripts ("\xb2") are isdigit() but no int() (that was a 500).
+    if len(parts) != 4 or parts[0] != _SESSION_VERSION or not (parts[2].isascii() and parts[2].isdigit()) or len(parts[2]) > 12:
         return None
     name, expiry, mac = parts[1], int(parts[2]), parts[3]
     user = farm.users.get(name)
