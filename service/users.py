@@ -244,3 +244,9 @@ class UserDirectory:
         """The user of this name as the directory stands now (None: removed, or never was)."""
         self.users()
         return self._by_name.get(name)
+
+    def holds(self, user: User) -> bool:
+        """Whether ``user`` is still one as the directory stands now (same name, roles and token): what a
+        long request checks before it sends more, so that removing a user or rotating its token also ends
+        what that user opened before (an event stream). A farm without tokens holds everyone."""
+        return not self.enabled or self.get(user.name) == user

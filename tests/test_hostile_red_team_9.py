@@ -7,12 +7,15 @@ themselves are the attack (an HTTP client would refuse to send them).
 
 from __future__ import annotations
 
+import os
 import socket
 from collections.abc import Iterator
 
 import httpx
 import pytest
-from farm_fixtures import TestFarm, start_farm
+from farm_fixtures import TestFarm, start_farm, tiny_scene
+
+from service.users import token_sha256
 
 TOKEN, WORKER = "round9-client-token", "round9-worker-token"
 
@@ -45,3 +48,59 @@ def test_a_session_cookie_whose_expiry_is_a_latin_1_superscript_is_a_401_not_a_5
     with httpx.Client(base_url=farm.url, timeout=30) as c:
         assert c.post("/v1/session", headers={"Authorization": f"Bearer {TOKEN}"}).status_code == 200
         assert c.get("/v1/jobs").status_code == 200
+
+
+ADMIN_TOKEN, CAROL_TOKEN = "round9-admin-token", "round9-carol-token"
+
+
+def _tokens_file(path, **users: tuple[str, str]) -> None:
+    """The tokens file (name=(token, role)), replaced at once as an operator's editor does (a new inode)."""
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text("".join(f'[users.{n}]\ntoken_sha256 = "{token_sha256(t)}"\nrole = "{r}"\n\n' for n, (t, r) in users.items()))
+    os.replace(tmp, path)
+
+
+@pytest.fixture(scope="module")
+def users_farm(tmp_path_factory) -> Iterator[TestFarm]:
+    root = tmp_path_factory.mktemp("round9-users")
+    tokens = root / "tokens.toml"
+    _tokens_file(tokens, root=(ADMIN_TOKEN, "admin"), carol=(CAROL_TOKEN, "client"))
+    with start_farm(root / "data", workers=0, worker_token=WORKER, tokens_file=tokens) as f:
+        f.tokens = tokens  # type: ignore[attr-defined]
+        yield f
+
+
+@pytest.mark.parametrize("change", ["removed", "rotated"])
+def test_an_event_stream_sends_nothing_more_once_its_users_token_is_revoked(users_farm, change):
+    tokens = users_farm.tokens
+    _tokens_file(tokens, root=(ADMIN_TOKEN, "admin"), carol=(CAROL_TOKEN, "client"))
+    with (
+        httpx.Client(base_url=users_farm.url, headers={"Authorization": f"Bearer {CAROL_TOKEN}"}, timeout=60) as carol,
+        httpx.Client(base_url=users_farm.url, headers={"Authorization": f"Bearer {ADMIN_TOKEN}"}, timeout=60) as admin,
+    ):
+        job = carol.post("/v1/jobs", json=tiny_scene()).json()["id"]
+        events = []
+        with carol.stream("GET", f"/v1/jobs/{job}/events") as stream:
+            assert stream.status_code == 200
+            lines = stream.iter_lines()
+            for line in lines:
+                if line.startswith("event:"):
+                    events.append(line.split(":", 1)[1].strip())
+                    break
+            assert events == ["snapshot"]
+            if change == "removed":
+                _tokens_file(tokens, root=(ADMIN_TOKEN, "admin"))
+            else:
+                _tokens_file(tokens, root=(ADMIN_TOKEN, "admin"), carol=("round9-carols-new-token", "client"))
+            assert carol.get("/v1/jobs").status_code == 401
+            assert admin.post(f"/v1/jobs/{job}/cancel").status_code == 200  # an event the stream would have sent
+            data = []
+            for line in lines:  # to the stream's end: the API ends it
+                if line.startswith("event:"):
+                    events.append(line.split(":", 1)[1].strip())
+                elif line.startswith("data:"):
+                    data.append(line)
+        assert events == ["snapshot", "error"], events
+        assert "no longer valid" in data[-1]
+        # Its reconnection is refused.
+        assert carol.get(f"/v1/jobs/{job}/events").status_code == 401

@@ -17,7 +17,7 @@ from fastapi import APIRouter, Depends, Header, Request
 from sse_starlette.sse import EventSourceResponse
 from starlette.concurrency import run_in_threadpool
 
-from ...events import DERIVED, encode_burst, job_event_bursts, split_id
+from ...events import DERIVED, encode_burst, job_event_bursts, split_id, sse
 from ...users import User
 from ..deps import ApiError, Farm, current_user, error_responses, get_farm, require_client
 from .jobs import JobPath, _job_or_404
@@ -26,6 +26,7 @@ router = APIRouter(prefix="/v1/jobs", tags=["events"], dependencies=[Depends(req
 
 _ID_PART_MAX = 2**64 - 1  # a stream id is two unsigned 64-bit numbers
 SEP = "\r\n"  # the line separator of every message (sse_starlette's default)
+_REVOKED = "this stream's token is no longer valid (its user was removed or its token rotated)"
 
 
 def _event_id(value: str) -> tuple[int, int]:
@@ -71,8 +72,13 @@ async def job_event_stream(
         return None if job is None else job.model_dump(mode="json")
 
     async def writes():
-        # One write per burst of the stream (bytes pass through EventSourceResponse as they are).
+        # One write per burst of the stream (bytes pass through EventSourceResponse as they are). The token was
+        # checked when the stream opened: a user removed or a token rotated since gets nothing more (the stream
+        # would otherwise go on until the job ends, hours perhaps), and the browser's reconnection a 401.
         async for burst in job_event_bursts(farm.events, job_id, last_event_id, snapshot):
+            if not farm.users.holds(user):
+                yield encode_burst([sse("error", {"message": _REVOKED})], SEP)
+                return
             yield encode_burst(burst, SEP)
 
     return EventSourceResponse(writes(), ping=10, sep=SEP)
