@@ -104,3 +104,32 @@ def test_an_event_stream_sends_nothing_more_once_its_users_token_is_revoked(user
         assert "no longer valid" in data[-1]
         # Its reconnection is refused.
         assert carol.get(f"/v1/jobs/{job}/events").status_code == 401
+
+
+def test_every_response_is_nosniff_and_every_dashboard_file_carries_the_pages_policy(farm):
+    auth = {"Authorization": f"Bearer {TOKEN}"}
+    with httpx.Client(base_url=farm.url, timeout=30) as c:
+        html = c.post("/v1/assets", content=b"<html><script>alert(1)</script></html>", headers=auth).json()["sha256"]
+        replies = {
+            "page": c.get("/"),
+            "page file": c.get("/static/index.html"),
+            "script": c.get("/static/app.js"),
+            "icon": c.get("/static/favicon.svg"),
+            "json": c.get("/v1/jobs", headers=auth),
+            "an asset of HTML bytes": c.get(f"/v1/assets/{html}", headers=auth),
+            "a 404 naming a script": c.get("/v1/jobs/<svg onload=alert(1)>", headers=auth),
+            "a 401": c.get("/v1/jobs"),
+            "a HEAD": c.head(f"/v1/assets/{html}", headers=auth),
+            "a 304": c.get("/static/app.js", headers={"If-None-Match": c.get("/static/app.js").headers["etag"]}),
+            "the docs": c.get("/docs", headers=auth),
+            "healthz": c.get("/healthz"),
+        }
+    for what, r in replies.items():
+        assert r.status_code < 500, (what, r.status_code)
+        assert r.headers.get("x-content-type-options") == "nosniff", (what, dict(r.headers))
+    assert replies["a 304"].status_code == 304
+    assert replies["an asset of HTML bytes"].headers["content-type"] == "application/octet-stream"
+    page_policy = replies["page"].headers["content-security-policy"]
+    assert "frame-ancestors 'none'" in page_policy and "script-src 'self'" in page_policy
+    for what in ("page file", "script", "icon"):
+        assert replies[what].headers.get("content-security-policy") == page_policy, what

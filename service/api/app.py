@@ -59,6 +59,7 @@ from .range_requests import IgnoreBadRanges
 from .redaction import Redactor
 from .redis_outage import RedisOutage
 from .request_body import BodyIdleTimeout
+from .response_headers import NoSniff
 from .routes import assets, dashboard, events, frames, health, jobs, me, metrics, photons, prepared, refine, results, tile_logs, workers
 
 log = logging.getLogger("clfarm.api")
@@ -349,6 +350,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(ConditionalGet)
     app.add_middleware(IgnoreBadRanges)
     app.add_middleware(HeadAsGet)
+    app.add_middleware(NoSniff)  # outside HeadAsGet and the 304s: their replies too
     app.add_middleware(AccessLog, metrics=app.state.http_metrics, enabled=settings.access_log)
     for module in (assets, jobs, refine, results, frames, photons, prepared, events, workers, health, metrics, me, tile_logs):
         app.include_router(module.router)

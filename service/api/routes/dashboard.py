@@ -72,6 +72,18 @@ def close_session() -> Response:
     return response
 
 
+class _DashboardFiles(StaticFiles):
+    """The page's files with the page's policy: ``/static/index.html`` is the page itself (without the policy it
+    could be framed, and would run whatever script an injection put in it), and its script and style sheet too."""
+
+    def file_response(self, *args, **kwargs) -> Response:
+        response = super().file_response(*args, **kwargs)
+        for name, value in _PAGE_HEADERS.items():
+            if name != "Cache-Control":  # files keep StaticFiles' caching (ETag, Last-Modified)
+                response.headers[name] = value
+        return response
+
+
 def mount_static(app: FastAPI) -> None:
     # StaticFiles resolves every path inside STATIC (no "..", no symlinks out of it).
-    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+    app.mount("/static", _DashboardFiles(directory=STATIC), name="static")
