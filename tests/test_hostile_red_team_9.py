@@ -7,6 +7,7 @@ themselves are the attack (an HTTP client would refuse to send them).
 
 from __future__ import annotations
 
+import json
 import os
 import socket
 from collections.abc import Iterator
@@ -14,6 +15,8 @@ from collections.abc import Iterator
 import httpx
 import pytest
 from farm_fixtures import TestFarm, start_farm, tiny_scene
+from gltf_builder import quad_builder
+from inprocess_cli import clfarm_in_process
 
 from service.users import token_sha256
 
@@ -133,3 +136,15 @@ def test_every_response_is_nosniff_and_every_dashboard_file_carries_the_pages_po
     assert "frame-ancestors 'none'" in page_policy and "script-src 'self'" in page_policy
     for what in ("page file", "script", "icon"):
         assert replies[what].headers.get("content-security-policy") == page_policy, what
+
+
+@pytest.mark.parametrize("field", ["extensionsRequired", "extensionsUsed"])
+@pytest.mark.parametrize("entry", [{"KHR_x": 1}, ["KHR_x"], 5, None])
+def test_a_gltf_extension_name_that_is_no_string_is_exit_2_naming_the_field(tmp_path, field, entry):
+    doc = quad_builder().doc([0])
+    doc["nodes"] = [{"mesh": 0}]
+    doc[field] = ["KHR_texture_transform", entry]
+    (tmp_path / "s.gltf").write_text(json.dumps(doc))
+    r = clfarm_in_process("import", tmp_path / "s.gltf", "-o", tmp_path / "out" / "scene.json")
+    assert r.exit_code == 2, r.stdout + r.stderr
+    assert f"{field}[1]: must be an extension name (a string)" in " ".join((r.stdout + r.stderr).split())

@@ -143,10 +143,14 @@ def _check_header(doc: dict) -> None:
     version = str((doc.get("asset") or {}).get("version", ""))
     if not version.startswith("2"):
         raise ImportRefused(f"asset.version: '{version}' is not glTF 2.x")
-    required = doc.get("extensionsRequired") or []
-    if not isinstance(required, list):
+    if not isinstance(doc.get("extensionsRequired") or [], list):
         raise ImportRefused("extensionsRequired: must be a list of extension names")
-    for i, name in enumerate(required):
+    for field in ("extensionsUsed", "extensionsRequired"):
+        names = doc.get(field) or []
+        for i, name in enumerate(names if isinstance(names, list) else []):  # (extensionsUsed not a list: ignored, as optional)
+            if not isinstance(name, str):  # (a dict here was "a malformed value (TypeError: unhashable type)", no field named)
+                raise ImportRefused(f"{field}[{i}]: must be an extension name (a string), not {type(name).__name__}")
+    for i, name in enumerate(doc.get("extensionsRequired") or []):
         if name not in SUPPORTED_EXTENSIONS:
             raise ImportRefused(
                 f"extensionsRequired[{i}]: the extension '{name}' is not supported (supported: {', '.join(sorted(SUPPORTED_EXTENSIONS))})"
