@@ -13,11 +13,13 @@ import socket
 from collections.abc import Iterator
 
 import httpx
+import numpy as np
 import pytest
 from farm_fixtures import TestFarm, start_farm, tiny_scene
 from gltf_builder import quad_builder
 from inprocess_cli import clfarm_in_process
 
+from service.scene.meshfile import load_obj_parts
 from service.users import token_sha256
 
 TOKEN, WORKER = "round9-client-token", "round9-worker-token"
@@ -148,3 +150,27 @@ def test_a_gltf_extension_name_that_is_no_string_is_exit_2_naming_the_field(tmp_
     r = clfarm_in_process("import", tmp_path / "s.gltf", "-o", tmp_path / "out" / "scene.json")
     assert r.exit_code == 2, r.stdout + r.stderr
     assert f"{field}[1]: must be an extension name (a string)" in " ".join((r.stdout + r.stderr).split())
+
+
+def test_an_obj_of_many_interleaved_usemtl_parts_is_split_as_face_by_face_grouping_would(tmp_path):
+    # The parts were found with one mask over every face per material (10^5 usemtl names over 10^5 faces: minutes);
+    # now by one sort. Each part must still hold exactly its material's faces, in file order, whatever the interleaving.
+    rng = np.random.default_rng(9)
+    vertices = np.round(rng.uniform(-1, 1, (40, 3)), 6)
+    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in vertices]
+    expected: dict[str | None, list[list[int]]] = {}
+    current: str | None = None
+    for i in range(300):
+        if i % 7 == 3:
+            current = f"m{int(rng.integers(0, 25))}"
+            lines.append(f"usemtl {current}")
+        n = int(rng.integers(3, 6))
+        face = [int(k) for k in rng.choice(40, n, replace=False)]
+        lines.append("f " + " ".join(str(k + 1) for k in face))
+        expected.setdefault(current, []).append(face)
+    lines.append("usemtl unused")  # a usemtl no face follows
+    parts = load_obj_parts(("\n".join(lines) + "\n").encode())
+    assert [name for name, _ in parts.parts] == list(expected)  # in the order the materials first draw
+    for name, mesh in parts.parts:
+        triangles = [(f[0], f[j], f[j + 1]) for f in expected[name] for j in range(1, len(f) - 1)]  # fans
+        np.testing.assert_array_equal(mesh.vertices[mesh.faces], vertices[np.asarray(triangles)].astype(mesh.vertices.dtype))

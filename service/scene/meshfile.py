@@ -378,10 +378,19 @@ def load_obj_parts(source: str | Path | bytes, max_coordinate: float | None = No
                 order.append(names[int(k)])
         colors = _obj_colors(data, len(v))
         vc = v if colors is None else np.concatenate([v, colors], 1)  # (the colours ride along as columns)
+        # Each face's part, then the faces and corners sorted by part once (stable: file order within a part). A mask
+        # per part was parts x faces: 10^5 usemtl names over 10^5 faces (a 1.7 MB file) took minutes.
+        part_index = {name: i for i, name in enumerate(order)}
+        face_part = np.asarray([part_index.get(name, -1) for name in names], np.int64)[which]  # (-1: a usemtl no face follows)
+        corner_part = np.repeat(face_part, corners)
+        faces_by_part, corners_by_part = np.argsort(face_part, kind="stable"), np.argsort(corner_part, kind="stable")
+        face_bounds = np.searchsorted(face_part[faces_by_part], np.arange(len(order) + 1))
+        corner_bounds = np.searchsorted(corner_part[corners_by_part], np.arange(len(order) + 1))
         parts = []
-        for label in order:
-            faces = np.isin(which, [k for k, name in enumerate(names) if name == label])
-            mesh = _compact(_obj_mesh(vc, vt, vn, idx[np.repeat(faces, corners)], corners[faces]))
+        for p, label in enumerate(order):
+            faces = faces_by_part[face_bounds[p] : face_bounds[p + 1]]
+            rows = corners_by_part[corner_bounds[p] : corner_bounds[p + 1]]
+            mesh = _compact(_obj_mesh(vc, vt, vn, idx[rows], corners[faces]))
             if colors is not None:
                 mesh.colors, mesh.vertices = mesh.vertices[:, 3:], np.ascontiguousarray(mesh.vertices[:, :3])
             parts.append((label, _checked(mesh, max_coordinate)))
