@@ -174,3 +174,34 @@ def test_an_obj_of_many_interleaved_usemtl_parts_is_split_as_face_by_face_groupi
     for name, mesh in parts.parts:
         triangles = [(f[0], f[j], f[j + 1]) for f in expected[name] for j in range(1, len(f) - 1)]  # fans
         np.testing.assert_array_equal(mesh.vertices[mesh.faces], vertices[np.asarray(triangles)].astype(mesh.vertices.dtype))
+
+
+_LONG = "n" * 300  # past a file name's 255 bytes
+_TRIANGLE = "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"
+
+
+def _mitsuba_ply(name: str) -> str:
+    return f'<scene version="3.0.0"><shape type="ply"><string name="filename" value="{name}"/></shape></scene>'
+
+
+@pytest.mark.parametrize(
+    "scene, text, refusal",
+    [
+        ("s.obj", f"mtllib {_LONG}.mtl\n{_TRIANGLE}", None),  # an mtllib that cannot be is one not found: warned
+        ("s.obj", f"mtllib loop\n{_TRIANGLE}", None),
+        ("s.xml", _mitsuba_ply(f"{_LONG}.ply"), "cannot be a path here: File name too long"),
+        ("s.xml", _mitsuba_ply("loop"), "cannot be a path here: Symlink loop"),
+    ],
+)
+def test_an_import_naming_a_file_no_path_can_be_is_named_not_a_traceback(tmp_path, scene, text, refusal):
+    os.symlink("loop2", tmp_path / "loop")
+    os.symlink("loop", tmp_path / "loop2")
+    (tmp_path / scene).write_text(text)
+    r = clfarm_in_process("import", tmp_path / scene, "-o", tmp_path / "out" / "scene.json")  # (a crash fails here)
+    said = " ".join((r.stdout + r.stderr).split())
+    if refusal is None:
+        assert r.exit_code == 0, said
+        assert "not found: its materials are a diffuse 0.8" in said
+    else:
+        assert r.exit_code == 2, said
+        assert '<shape type="ply"> (s.xml line 1)' in said and refusal in said

@@ -54,7 +54,10 @@ class FolderSource:
 
     def path(self, uri: str, where: str) -> Path:
         name = confine(uri, where)
-        path = (self.root / name).resolve()
+        try:
+            path = (self.root / name).resolve()
+        except (OSError, RuntimeError) as e:  # a link loop is Python 3.11's RuntimeError: that was a traceback
+            raise ImportRefused(f"{where}: '{uri}' cannot be a path here: {getattr(e, 'strerror', None) or e}") from None
         if path != self.root and self.root not in path.parents:
             raise ImportRefused(f"{where}: '{uri}' resolves (through a link) outside the scene's folder")
         return path
@@ -81,7 +84,11 @@ class FolderSource:
             os.close(fd)
 
     def exists(self, uri: str, where: str) -> bool:
-        return self.path(uri, where).is_file()
+        path = self.path(uri, where)
+        try:
+            return path.is_file()
+        except OSError as e:  # a name past 255 bytes (ENAMETOOLONG, which is_file() raises): that was a traceback
+            raise ImportRefused(f"{where}: '{uri}' cannot be a path here: {e.strerror}") from None
 
     def key(self, uri: str, where: str) -> str:
         """An identity of the file (include cycles): its resolved path."""
