@@ -11,13 +11,31 @@ CLI's ``render --in-process`` needs only this module; the farm client
 from __future__ import annotations
 
 import copy
+import errno
 import json
+import os
+import stat
 from pathlib import Path
+
+
+def read_regular_file(path: Path) -> bytes:
+    """The bytes of the regular file at ``path``; any other (a device such as ``/dev/zero``, a FIFO, a socket,
+    a link to one) is an OSError "not a regular file" without a byte read: ``/dev/zero`` as a scene was read
+    without end (10 GiB in 8 s), a FIFO waited on for ever. A folder is the OSError of its open or read."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)  # (a FIFO opens at once, without a writer)
+    try:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode) and not stat.S_ISDIR(mode):
+            raise OSError(errno.EINVAL, "not a regular file (a device, a FIFO or a socket)")
+        with os.fdopen(fd, "rb", closefd=False) as f:
+            return f.read()
+    finally:
+        os.close(fd)
 
 
 def load_scene_file(path: Path) -> dict:
     try:
-        return json.loads(Path(path).read_text())
+        return json.loads(read_regular_file(path).decode())
     except OSError as e:
         raise FileNotFoundError(f"cannot read {path}: {e.strerror}") from None
     except json.JSONDecodeError as e:
@@ -54,7 +72,10 @@ def resolve_named_file(base_dir: Path, name: str, where: str, allow_outside: boo
     from .scene import SceneError
 
     folder = Path(base_dir).resolve()
-    path = (folder / name).resolve()  # an absolute name replaces the folder
+    try:
+        path = (folder / name).resolve()  # an absolute name replaces the folder
+    except (OSError, RuntimeError) as e:  # a symlink loop is Python 3.11's RuntimeError (a traceback before)
+        raise SceneError([f"{where}: cannot read {name}: {getattr(e, 'strerror', None) or e}"]) from None
     if not allow_outside and not path.is_relative_to(folder):
         raise SceneError([outside_folder_message(where, name, folder, path)])
     return path
@@ -64,7 +85,7 @@ def read_named_file(base_dir: Path, name: str, where: str, allow_outside: bool =
     """The bytes of a file a scene names (relative to the scene file), or a SceneError naming the field."""
     path = resolve_named_file(base_dir, name, where, allow_outside)
     try:
-        return path.read_bytes()
+        return read_regular_file(path)
     except OSError as e:
         from .scene import SceneError
 

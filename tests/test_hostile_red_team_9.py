@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import socket
+import threading
 from collections.abc import Iterator
 
 import httpx
@@ -205,3 +206,35 @@ def test_an_import_naming_a_file_no_path_can_be_is_named_not_a_traceback(tmp_pat
     else:
         assert r.exit_code == 2, said
         assert '<shape type="ply"> (s.xml line 1)' in said and refusal in said
+
+
+@pytest.mark.parametrize("kind", ["device", "fifo"])
+@pytest.mark.parametrize("command, name", [("render", "scene.json"), ("import", "scene.obj")])
+def test_a_scene_file_that_is_a_device_or_a_fifo_is_exit_2_not_read_or_waited_on(tmp_path, kind, command, name):
+    # /dev/zero as the scene of `clfarm render --in-process` was read without end (10 GiB in 8 s); a FIFO waited on
+    # for ever. /dev/null stands for the devices here: a regression reads it as an empty file (another message).
+    scene = tmp_path / name
+    os.symlink("/dev/null", scene) if kind == "device" else os.mkfifo(scene)
+    args = [command, scene, *(["--in-process"] if command == "render" else []), "-o", tmp_path / "out" / "o.exr"]
+    if command == "import":
+        args[-1] = tmp_path / "out" / "scene.json"
+    outcome: list = []
+    t = threading.Thread(target=lambda: outcome.append(clfarm_in_process(*args)), daemon=True)
+    t.start()
+    t.join(60)
+    assert not t.is_alive(), "the CLI waited on the FIFO"
+    said = " ".join((outcome[0].stdout + outcome[0].stderr).split())
+    assert outcome[0].exit_code == 2, said
+    assert f"cannot read {scene}: not a regular file" in said
+
+
+def test_a_mesh_file_that_is_a_symlink_loop_is_exit_2_naming_the_field(tmp_path):
+    os.symlink("b.obj", tmp_path / "a.obj")
+    os.symlink("a.obj", tmp_path / "b.obj")
+    scene = tiny_scene()
+    scene["shapes"].append({"type": "mesh", "file": "a.obj"})
+    (tmp_path / "scene.json").write_text(json.dumps(scene))
+    r = clfarm_in_process("render", tmp_path / "scene.json", "--in-process", "-o", tmp_path / "o.exr")
+    said = " ".join((r.stdout + r.stderr).split())
+    assert r.exit_code == 2, said
+    assert "shapes[3].file: cannot read a.obj: Symlink loop" in said

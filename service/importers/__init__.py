@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..scene import DEFAULT_LIMITS, Limits
+from ..scene_files import read_regular_file
 from .errors import ImportRefused
 from .gltf import import_gltf
 from .mitsuba import import_mitsuba
@@ -83,7 +84,7 @@ def import_path(path: Path, limits: Limits = DEFAULT_LIMITS, options: Options | 
     if fmt is None:
         raise ImportRefused(f"{path}: not a .gltf, .glb, .xml or .obj file")
     try:
-        data = path.read_bytes()
+        data = read_regular_file(path)
     except OSError as e:
         raise FileNotFoundError(f"cannot read {path}: {e.strerror}") from None
     source = FolderSource(path.parent)

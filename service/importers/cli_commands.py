@@ -26,6 +26,7 @@ from rich.console import Console
 from rich.markup import escape
 
 from ..scene import Limits, validate_scene
+from ..scene_files import read_regular_file
 from . import Options, format_of, import_bytes, import_path, parse_defines, parse_resolution, write_imported
 from .errors import ImportRefused
 from .result import INTEGRATORS
@@ -100,7 +101,7 @@ def submit_importable(
     """Upload a .gltf/.glb/.xml and the files it references and submit it as an import request."""
     fmt = format_of(scene)
     try:
-        data = Path(scene).read_bytes()
+        data = read_regular_file(Path(scene))
     except OSError as e:
         raise FileNotFoundError(f"cannot read {scene}: {e.strerror}") from None
     source = RecordingSource(Path(scene).parent)
