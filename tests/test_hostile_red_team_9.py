@@ -20,6 +20,7 @@ from farm_fixtures import TestFarm, start_farm, tiny_scene
 from gltf_builder import quad_builder
 from inprocess_cli import clfarm_in_process
 
+from service.importers import MAX_WARNINGS
 from service.scene.meshfile import load_obj_parts
 from service.users import token_sha256
 
@@ -238,3 +239,18 @@ def test_a_mesh_file_that_is_a_symlink_loop_is_exit_2_naming_the_field(tmp_path)
     said = " ".join((r.stdout + r.stderr).split())
     assert r.exit_code == 2, said
     assert "shapes[3].file: cannot read a.obj: Symlink loop" in said
+
+
+def test_an_import_of_thousands_of_warnings_keeps_a_hundred_in_the_job_record(farm):
+    # 2000 usemtl names without their MTL: one warning each. The job record (every read of the job, every list page,
+    # every stream's snapshot) held them all: 10^5 of them, from a 2 MB OBJ, made an 8 MB record.
+    obj = "v 0 0 0\nv 1 0 0\nv 0 1 0\n" + "".join(f"usemtl m{i}\nf 1 2 3\n" for i in range(2000))
+    with httpx.Client(base_url=farm.url, headers={"Authorization": f"Bearer {TOKEN}"}, timeout=120) as c:
+        sha = c.post("/v1/assets", content=obj.encode()).json()["sha256"]
+        r = c.post("/v1/jobs", json={"import": {"format": "obj", "asset": sha}})
+        assert r.status_code == 201, r.text
+        for warnings in (r.json()["warnings"], c.get(f"/v1/jobs/{r.json()['id']}", params={"tiles": "false"}).json()["warnings"]):
+            # 2002 in all (the camera and the light it added are warned last): the first 99, then their count
+            expected = [f"scene.obj: usemtl 'm{i}': no such material in the MTL files; a diffuse 0.8 used" for i in range(99)]
+            assert warnings == expected + ["... and 1903 more warnings (2002 in all; the first 99 shown)"]
+            assert len(warnings) == MAX_WARNINGS

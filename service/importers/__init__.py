@@ -31,6 +31,7 @@ FORMATS = {".gltf": "gltf", ".glb": "gltf", ".xml": "mitsuba", ".obj": "obj"}
 
 __all__ = [
     "FORMATS",
+    "MAX_WARNINGS",
     "FileEntry",
     "FolderSource",
     "ImportRefused",
@@ -51,6 +52,19 @@ def format_of(path: str | Path) -> str | None:
     return FORMATS.get(Path(path).suffix.lower())
 
 
+MAX_WARNINGS = 100
+"""Warnings an import reports, at most: the rest are counted in the last one. A job keeps its import's warnings in
+its record, which every read of the job, every page of the job list and every event stream's snapshot sends: an OBJ
+of 10^5 usemtl names without their MTL (2 MB) had 10^5 warnings, an 8 MB record."""
+
+
+def capped_warnings(warnings: list[str], most: int = MAX_WARNINGS) -> list[str]:
+    """``warnings``, or its first ``most - 1`` and one that counts the others."""
+    if len(warnings) <= most:
+        return warnings
+    return warnings[: most - 1] + [f"... and {len(warnings) - most + 1} more warnings ({len(warnings)} in all; the first {most - 1} shown)"]
+
+
 def import_bytes(
     fmt: str,
     data: bytes,
@@ -65,10 +79,13 @@ def import_bytes(
         raise ImportRefused(f"import.format: '{fmt}' is not gltf, mitsuba or obj")
     try:
         if fmt == "gltf":
-            return import_gltf(data, label, source, limits, options)
-        if fmt == "obj":
-            return import_obj(data, label, source, limits, options)
-        return import_mitsuba(data, label, source, limits, options, key)
+            result = import_gltf(data, label, source, limits, options)
+        elif fmt == "obj":
+            result = import_obj(data, label, source, limits, options)
+        else:
+            result = import_mitsuba(data, label, source, limits, options, key)
+        result.warnings = capped_warnings(result.warnings)
+        return result
     except ImportRefused:
         raise
     except (TypeError, ValueError, KeyError, IndexError, AttributeError, OverflowError, np.linalg.LinAlgError) as e:
