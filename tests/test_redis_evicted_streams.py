@@ -75,7 +75,8 @@ def test_the_sweep_pages_through_the_active_jobs_and_fails_only_those_that_lost_
     cursors, failed = [], []
     cursor = 0
     for _ in range(10):
-        cursor, page = queue.fail_lost_jobs(cursor, count=2)
+        cursor, page, requeued = queue.fail_lost_jobs(cursor, count=2)
+        assert requeued == {}
         cursors.append(cursor)
         failed += page
         if cursor == 0:
@@ -86,4 +87,81 @@ def test_the_sweep_pages_through_the_active_jobs_and_fails_only_those_that_lost_
     assert states == {"j0": "running", "j1": "queued", "j2": "cancelled", "j3": "queued", "j4": "queued", "j5": "failed", "j6": "queued"}
     job = queue.get_job("j5", tiles=True)
     assert "lost the records of the job's tiles" in job.error and job.counts.cancelled == 3, job
-    assert queue.fail_lost_jobs(0, count=100) == (0, [])  # a failed job is no longer swept
+    assert queue.fail_lost_jobs(0, count=100) == (0, [], {})  # a failed job is no longer swept
+
+
+def _evict_stream_alone(r: redis.Redis) -> str:
+    streams = [k.decode() for k in r.scan_iter("clfarm:tasks:*")]
+    assert len(streams) == 1, streams  # every job here has the default priority
+    assert r.delete(streams[0]) == 1
+    return streams[0]
+
+
+def _renders_whole(farm, jid: str, scene: dict, out) -> None:
+    job = farm.wait_job(jid, timeout=90)
+    assert job["state"] == "done", (job, farm.log_tail("worker0"))
+    assert job["counts"]["done"] == job["counts"]["total"], job["counts"]
+    farm.client.fetch_image(jid, out)
+    assert_same_image(out, render_in_process(scene))
+
+
+def test_a_queued_jobs_stream_evicted_alone_is_queued_again_and_renders(farm_factory, tmp_path):
+    """The stream gone, the tile hash kept: the sweep finds the job's entries gone and enqueues its tiles again (before,
+    nothing met the job and it stayed queued for ever). A second job submitted after the eviction makes the stream
+    again (empty of the first job's entries): the first is queued again all the same."""
+    farm = farm_factory(workers=0, lease=1.0)
+    first = tiny_scene(width=32, height=16, spp=4, seed=8)
+    jid = farm.client.submit(first)["id"]
+    r = redis.Redis.from_url(farm.redis.url)
+    _evict_stream_alone(r)
+    second = tiny_scene(width=16, height=16, spp=2, seed=3)
+    jid2 = farm.client.submit(second)["id"]  # the stream made again, with this job's tile only
+    farm.add_worker()
+    _renders_whole(farm, jid, first, tmp_path / "first.exr")
+    tiles = farm.client.job(jid, tiles=True)["tiles"]
+    assert len(tiles) == 2 and all(t["attempts"] == 1 for t in tiles), tiles
+    _renders_whole(farm, jid2, second, tmp_path / "second.exr")
+    assert farm.workers[0].poll() is None, farm.log_tail("worker0")
+
+
+def test_a_running_jobs_stream_evicted_alone_is_queued_again_and_renders(farm_factory, tmp_path):
+    """A tile in a worker's hands (its claim went with the stream) and the others queued: all are rendered, the
+    tile taken from the worker is not charged to it."""
+    farm = farm_factory(workers=1, lease=1.0)
+    farm.wait_workers(1)
+    scene = tiny_scene(width=32, height=32, spp=slow_spp(0.5), seed=9)
+    jid = farm.client.submit(scene)["id"]
+    deadline = time.monotonic() + 60
+    while farm.client.job(jid)["counts"]["rendering"] == 0:
+        assert time.monotonic() < deadline, farm.log_tail("worker0")
+        time.sleep(0.02)
+    r = redis.Redis.from_url(farm.redis.url)
+    _evict_stream_alone(r)
+    _renders_whole(farm, jid, scene, tmp_path / "running.exr")
+    tiles = farm.client.job(jid, tiles=True)["tiles"]
+    assert len(tiles) == 4 and all(t["attempts"] == 1 for t in tiles), tiles
+    assert farm.workers[0].poll() is None, farm.log_tail("worker0")
+    assert "NOGROUP" not in (farm.logs / "worker0.log").read_text()
+
+
+def test_the_sweep_enqueues_again_the_tasks_whose_stream_went_and_only_those(queue):
+    """`Queue.fail_lost_jobs` after a DEL of the task stream alone: the queued tiles and the one in a worker's hands
+    are enqueued again once (the held one's attempt given back), its holder's renewal hears 'lost'; a job submitted
+    after the loss (its stream made again) is left as it is, and a second sweep finds nothing."""
+    queue.heartbeat("w1", {"host": "test"})
+    queue.submit("j0", priority=50, tiles=3, fields=FIELDS)
+    held = queue.claim("w1")[0]
+    assert held is not None and held.job == "j0"
+    queue.submit("j1", priority=50, tiles=2, fields=FIELDS)
+    assert queue.r.delete("clfarm:tasks:050") == 1
+    queue.submit("j2", priority=50, tiles=2, fields=FIELDS)  # the stream made again: j2's entries, not j0's or j1's
+    cursor, failed, requeued = queue.fail_lost_jobs(0, count=100)
+    assert (cursor, failed, requeued) == (0, [], {"j0": 3, "j1": 2})
+    assert queue.renew("w1", held) == "lost"
+    assert queue.fail_lost_jobs(0, count=100) == (0, [], {})
+    job = queue.get_job("j0", tiles=True)
+    assert job.counts.queued == 3 and job.counts.rendering == 0, job.counts
+    claimed = []
+    while (task := queue.claim("w2")[0]) is not None:
+        claimed.append((task.job, task.tile, task.attempt))
+    assert sorted(claimed) == sorted([("j0", n, 1) for n in range(3)] + [("j1", n, 1) for n in range(2)] + [("j2", n, 1) for n in range(2)])

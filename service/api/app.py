@@ -229,7 +229,8 @@ def _openapi(app: FastAPI):
 async def _recovery_loop(farm: Farm) -> None:
     """Finish assemblies whose API instance died (their guard lapsed); continue enqueueing the tiles of
     big jobs whose API stopped between chunks (service/api/enqueuer.py), first at start-up; fail the
-    active jobs whose task records Redis evicted (`Queue.fail_lost_jobs`, a page of them a period)."""
+    active jobs whose task records Redis evicted, and enqueue again the tasks whose queue entries it lost
+    (`Queue.fail_lost_jobs`, a page of them a period)."""
     period = max(0.5, min(10.0, farm.settings.lease_seconds / 3))
     lost_cursor = 0
     try:
@@ -243,9 +244,11 @@ async def _recovery_loop(farm: Farm) -> None:
         try:
             await run_in_threadpool(farm.enqueuer.recover)
             await run_in_threadpool(farm.assembler.recover)
-            lost_cursor, failed = await run_in_threadpool(farm.queue.fail_lost_jobs, lost_cursor)
+            lost_cursor, failed, requeued = await run_in_threadpool(farm.queue.fail_lost_jobs, lost_cursor)
             for job_id in failed:
                 log.warning("job %s failed: Redis has lost the records of its tasks (a key evicted?)", job_id)
+            for job_id, tasks in requeued.items():
+                log.warning("job %s: %d task(s) enqueued again: Redis lost their queue entries (a task stream evicted?)", job_id, tasks)
         except redis.RedisError:
             pass  # Redis is down: try again next period
         except Exception:

@@ -26,6 +26,7 @@ Keys (prefix ``p``, default ``clfarm``)::
     p:session-secret           STRING random key of the dashboard's session cookies (SET NX by the first API)
     p:bands                    ZSET of priority levels that have task streams
     p:tasks:NNN                STREAM of tasks of priority NNN, group "workers"
+    p:streams                  HASH task stream key → when it was made (ms; lua/lost_records.lua)
     p:doorbell                 STREAM rung on every enqueue; idle workers block on it
     p:workers                  ZSET worker id by last heartbeat (ms); p:worker:<id> HASH
     p:stats                    HASH tiles rendered, tile-seconds histogram; failures/retries/takeovers:<kind>,

@@ -467,11 +467,13 @@ class Queue(
         """Jobs whose assembler vanished; each is returned to exactly one caller."""
         return list(self.scripts.recover(args=[self.prefix, self.lease_ms]))
 
-    def fail_lost_jobs(self, cursor: int = 0, count: int = 500) -> tuple[int, list[str]]:
+    def fail_lost_jobs(self, cursor: int = 0, count: int = 500) -> tuple[int, list[str], dict[str, int]]:
         """One page (``count`` jobs, by seq after ``cursor``) of the sweep for active jobs whose task records Redis
-        evicted (lua/lost_records.lua): they fail, saying so. Returns (the next page's cursor, 0 once the sweep has
-        gone round; the ids of the jobs failed)."""
+        lost (lua/lost_records.lua): a job whose task hash is gone fails, saying so; the tasks of a job whose task
+        stream went (evicted or deleted alone) are enqueued again. Returns (the next page's cursor, 0 once the sweep
+        has gone round; the ids of the jobs failed; job id → tasks enqueued again, for each job whose pass ended)."""
         if cursor < 0 or count < 1:
             raise ValueError("fail_lost_jobs: cursor >= 0 and count >= 1")
         out = self.scripts.lost_records(args=[self.prefix, cursor, count])
-        return int(out[0]), list(out[1:])
+        again = list(out[2])
+        return int(out[0]), list(out[1]), {again[i]: int(again[i + 1]) for i in range(0, len(again), 2)}

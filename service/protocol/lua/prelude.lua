@@ -45,7 +45,10 @@ end
 
 local function ensure_band(pri)
   local sk = band_key(pri)
-  redis.pcall('XGROUP', 'CREATE', sk, 'workers', '0', 'MKSTREAM')
+  -- Made now (not there: the first job of this priority, or the stream evicted or deleted): its birth is kept, so
+  -- that the sweep can tell the jobs whose entries were in the stream that went (lua/lost_records.lua).
+  local made = redis.pcall('XGROUP', 'CREATE', sk, 'workers', '0', 'MKSTREAM')
+  if type(made) == 'table' and made.ok then redis.call('HSET', P .. ':streams', sk, NOW) end
   redis.call('ZADD', P .. ':bands', pri, pri)
   return sk
 end
