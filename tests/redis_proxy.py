@@ -14,14 +14,18 @@ it may talk to Redis through the proxy itself) before its reply is passed on. Th
 what Redis held at that moment, and acts on it only after whatever the hook did (a DELETE of the job
 over HTTP, say): a race of two requests played in one order. With ``before=True`` the hook runs
 before the command is passed on (to hold it until something else has happened). Several holds may
-be armed at once; ``holds`` counts the hooks run.
+be armed at once; ``holds`` counts the hooks run. ``delay(seconds)`` makes Redis slow: every reply reaches its client
+that long after Redis sent it (a delay line per connection: replies keep their order, and a pipeline's replies that
+arrive together are delayed once, as over a slow link); ``delay(0)`` ends it.
 """
 
 from __future__ import annotations
 
 import contextlib
+import queue
 import socket
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -37,6 +41,7 @@ class RedisProxy:
         self._on_cut: Callable[[], object] | None = None
         self.holds = 0
         self._holds: list[list] = []  # [pattern, times left, hook, before]
+        self._delay = 0.0
         self._lock = threading.Lock()
         self._server = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         self._server.bind(self.path)
@@ -50,6 +55,10 @@ class RedisProxy:
     def hold(self, pattern: bytes, times: int, hook: Callable[[], object], before: bool = False) -> None:
         with self._lock:
             self._holds.append([pattern, times, hook, before])
+
+    def delay(self, seconds: float) -> None:
+        with self._lock:
+            self._delay = seconds
 
     def _hooks_of(self, chunk: bytes) -> list[tuple[Callable[[], object], bool]]:
         """The hooks the client's ``chunk`` meets: (hook, before)."""
@@ -90,9 +99,28 @@ class RedisProxy:
             threading.Thread(target=self._pump, args=(client, up, reply_cut, True, hooks), daemon=True).start()
             threading.Thread(target=self._pump, args=(up, client, reply_cut, False, hooks), daemon=True).start()
 
+    def _delayed(self, dst: socket.socket) -> queue.SimpleQueue:
+        """A delay line to ``dst``: put (when due, chunk) on it; None closes ``dst``."""
+        line: queue.SimpleQueue = queue.SimpleQueue()
+
+        def send() -> None:
+            while (item := line.get()) is not None:
+                time.sleep(max(0.0, item[0] - time.monotonic()))
+                try:
+                    dst.sendall(item[1])
+                except OSError:
+                    break
+            with contextlib.suppress(OSError):
+                dst.shutdown(socket.SHUT_RDWR)
+            dst.close()
+
+        threading.Thread(target=send, daemon=True).start()
+        return line
+
     def _pump(
         self, src: socket.socket, dst: socket.socket, reply_cut: threading.Event, from_client: bool, hooks: list[Callable[[], object]]
     ) -> None:
+        line = None if from_client else self._delayed(dst)
         try:
             while chunk := src.recv(65536):
                 if not from_client and reply_cut.is_set():
@@ -111,9 +139,16 @@ class RedisProxy:
                     break
                 if how == "after":
                     reply_cut.set()
-                dst.sendall(chunk)
+                if line is not None:
+                    line.put((time.monotonic() + self._delay, chunk))
+                else:
+                    dst.sendall(chunk)
         except OSError:
             pass
+        if line is not None:
+            line.put(None)  # (the line closes dst once what it holds is sent)
+            src.close()
+            return
         for s in (src, dst):
             with contextlib.suppress(OSError):
                 s.shutdown(socket.SHUT_RDWR)

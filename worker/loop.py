@@ -8,7 +8,9 @@ job's scene.
 
 * Registers and heartbeats (id, host, device, compute units, current tile)
   from a lease thread that also renews the lease of the tile being rendered,
-  every ``min(1 s, lease/4)``. A renew that finds the job cancelled, or the
+  a round every ``min(1 s, lease/4)`` from the start of the last (heartbeat,
+  mark and renewals in one round trip, so a Redis whose replies come 0.3
+  leases late still sees every lease renewed in time). A renew that finds the job cancelled, or the
   task taken over, stops the render at the next sample pass, so a cancel
   reaches a busy worker within about a second and frees it.
 * Keeps the renderers (parsed scene, BVH, device buffers) of recent jobs in
@@ -80,6 +82,7 @@ import contextlib
 import errno
 import functools
 import logging
+import math
 import os
 import secrets
 import signal
@@ -226,6 +229,7 @@ class Worker:
         self._batch_lock = threading.Lock()  # pending and the start of an upload: the main and the lease thread
         self.device: Device | None = None
         self.interval = min(1.0, s.lease_seconds / 4)
+        self._slow_said = -math.inf  # when the lease thread last said that Redis is slow (`_say_slow`)
         self.ring = _Ring()
         logging.getLogger("clfarm").addHandler(self.ring)
         self._vanished: set[str] = set()  # jobs the API no longer knows, said once each
@@ -477,26 +481,44 @@ class Worker:
                     self._watch_timeout(current)
                 except Exception:  # never let the lease thread die
                     log.exception("watching the timeout of %s failed", current.task.name)
+            started = time.monotonic()
             try:
-                self.queue.heartbeat(self.id, self._info())
-                self._follow_mark(current)
-                if current is not None and not current.timed_out.is_set():
-                    self._renew(current)
                 # Every task this worker holds keeps its lease: one rendering, those claimed with it
                 # and not started, those waiting for their upload (which may take long while the API
-                # is down), those uploading; all but the one rendering in one round trip.
+                # is down), those uploading; with the heartbeat and the operator's mark, in one round
+                # trip (a slow Redis costs one reply's delay a round, not one per call).
+                renewing = current if current is not None and not current.timed_out.is_set() and not current.uploaded.is_set() else None
                 held = [cur for cur in [*self.queued, *(r.cur for r in self.pending), *self.uploading] if not cur.uploaded.is_set()]
-                if held:
-                    for cur, status in zip(held, self.queue.renew_many(self.id, [c.task for c in held]), strict=True):
-                        self._renewed(cur, status)
+                task, progress = (renewing.task, renewing.progress) if renewing is not None else (None, "")
+                mark, status, statuses = self.queue.lease_round(self.id, self._info(), task, progress, [c.task for c in held])
+                self._follow_mark(current, mark)
+                if renewing is not None and status is not None:
+                    self._renewed(renewing, status)
+                for cur, st in zip(held, statuses, strict=True):
+                    self._renewed(cur, st)
+                self._say_slow(time.monotonic() - started)
                 self._flush_stale_uploads()
             except (redis.RedisError, OSError) as e:
                 log.debug("lease thread: Redis unreachable (%s)", e)
-            time.sleep(self.interval)
+            # Rounds spaced from their starts: a slow reply shortens the wait, not the lease's margin.
+            time.sleep(max(self.interval / 4, self.interval - (time.monotonic() - started)))
 
-    def _follow_mark(self, current: _InFlight | None) -> None:
-        """Read the operator's mark; disabled, the task being rendered stops at its next pass and goes back."""
-        mark = self.queue.worker_mark(self.id)
+    def _say_slow(self, seconds: float) -> None:
+        """A WARNING (once a minute at most) when a lease round took over a quarter of the lease: Redis answers so
+        slowly that leases are at risk (a round over the lease loses this worker's tiles to others)."""
+        lease = self.settings.lease_seconds
+        now = time.monotonic()
+        if seconds > lease / 4 and now - self._slow_said >= 60.0:
+            self._slow_said = now
+            log.warning(
+                "Redis answered this worker's lease round in %.2f s (the lease is %g s): its tiles are taken over if that nears the lease",
+                seconds,
+                lease,
+            )
+
+    def _follow_mark(self, current: _InFlight | None, mark: str | None) -> None:
+        """Follow the operator's mark (read in the lease round); disabled, the task being rendered stops at its next
+        pass and goes back."""
         if mark != self.mark:
             log.info("worker %s: %s", self.id, mark or "enabled")
             self.mark = mark

@@ -354,6 +354,44 @@ class Queue(
             self.scripts.renew(args=args, client=p)
         return cast("list[str]", p.execute())
 
+    def lease_round(
+        self, worker: str, info: dict[str, Any], current: Task | None, progress: str, held: list[Task]
+    ) -> tuple[str | None, str | None, list[str]]:
+        """A worker's lease round in one round trip: its heartbeat (`heartbeat`), its operator's mark
+        (`worker_mark`), the renewal of the task it renders (`renew` with ``progress``; None: none) and of those it
+        holds besides (`renew_many`). Returns (mark, the current task's renewal or None, the held ones').
+
+        One pipeline of EVALSHAs, not the scripts' own calls: those were a round trip each (and a pipeline of
+        scripts adds a SCRIPT EXISTS before it), so under a slow Redis (a reply 0.3 leases late) the round took more
+        than a lease and the worker's tiles were taken over from it. A script Redis no longer has (restarted) is
+        loaded and the round made again."""
+        calls: list[tuple[Any, list[Any]]] = [(self.scripts.heartbeat, self.heartbeat_args(worker, info))]
+        for task, prog in ([(current, progress)] if current is not None else []) + [(t, "") for t in held]:
+            args = [self.prefix, worker, task.job, task.tile, task.fence, task.stream, task.entry_id, prog, task.kind, self.lease_ms]
+            calls.append((self.scripts.renew, args))
+        for _ in range(2):
+            p = self.r.pipeline(transaction=False)
+            p.evalsha(calls[0][0].sha, 0, *calls[0][1])
+            p.hget(self._k("worker-control"), worker)
+            for script, args in calls[1:]:
+                p.evalsha(script.sha, 0, *args)
+            out = p.execute(raise_on_error=False)
+            if any(isinstance(o, redis.exceptions.NoScriptError) for o in out):
+                for script in {id(s): s for s, _ in calls}.values():
+                    self.r.script_load(script.script)
+                continue
+            for o in out:
+                if isinstance(o, Exception):
+                    raise o
+            break
+        else:
+            raise redis.exceptions.NoScriptError("the lease round's scripts are not loaded")
+        mark = out[1] or None
+        statuses = [str(o) for o in out[2:]]
+        if current is None:
+            return mark, None, statuses
+        return mark, statuses[0], statuses[1:]
+
     def fail(self, worker: str, task: Task, error: str, log_lines: list[str]) -> str:
         """Report a failed tile: 'requeued', 'failed' (the job failed) or 'stale'."""
         return self.scripts.fail(

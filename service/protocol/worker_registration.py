@@ -27,12 +27,16 @@ from .records import worker_from
 
 class WorkerRegistration(QueueClient):
     def heartbeat(self, worker: str, info: dict[str, Any]) -> None:
+        self.scripts.heartbeat(args=self.heartbeat_args(worker, info))
+
+    def heartbeat_args(self, worker: str, info: dict[str, Any]) -> list[Any]:
+        """The heartbeat script's arguments (`heartbeat`, and the lease round of `Queue.lease_round`)."""
         flat: list[Any] = []
         for k, v in info.items():
             flat += [k, "" if v is None else v]
         prune = getattr(self, "forget_ms", self.lease_ms * 10)  # offline this long: forgotten (worker_forget_seconds)
         ttl = max(self.lease_ms * 10, prune)
-        self.scripts.heartbeat(args=[self.prefix, worker, ttl, prune, self.lease_ms, *flat])
+        return [self.prefix, worker, ttl, prune, self.lease_ms, *flat]
 
     def clock(self) -> dict[str, int]:
         """The queue's own heartbeat: seen (ms, last worker-facing script), grace_until (ms), outages seen."""
