@@ -54,9 +54,10 @@ job's scene.
 * A task whose upload succeeded is no longer renewed (a renew racing the
   upload's answer hears 'done', not 'lost'): "lost the lease ... (taken
   over)" is logged only when another worker took the task over.
-* SIGTERM (or SIGINT) releases the current tile at the next sample pass (it
-  goes straight back to the queue, not counted as an attempt) and exits; a
-  second one exits at once (the lease then hands the tile on).
+* SIGTERM (or SIGINT, or SIGHUP) releases the current tile at the next sample pass (it
+  goes straight back to the queue, not counted as an attempt) and exits (0; 129 after a
+  SIGHUP, so that a supervisor starts it again); a second one exits at once (the lease
+  then hands the tile on).
 * A task still running after ``tile_timeout_seconds``, or a tile whose render
   reports no sample pass for ``tile_stall_seconds`` (hung), stops being renewed
   and fails with that reason (an attempt; the job fails once they are used up,
@@ -126,6 +127,9 @@ PRIORITY_CHECK_SECONDS = 0.1  # how late a higher-priority job may see a worker'
 # batch after every tile (each tile's claim and release events, over and over)
 PRIORITY_CHECK_MAX_SECONDS = 5.0
 EXIT_TASK_TIMEOUT = 75  # EX_TEMPFAIL: a task hung past tile_timeout_seconds; restart this worker
+# 128 + SIGHUP, as a shell reports a process the hangup killed: the worker was not asked to stop by its operator (SIGTERM,
+# a drain: exit 0), so a supervisor that restarts a failed worker (`clfarm up`, systemd's on-failure) starts it again.
+EXIT_HANG_UP = 129
 EXIT_ID_IN_USE = 78  # EX_CONFIG: another live worker has this worker's id (`Worker.check_id_free`)
 
 
@@ -229,6 +233,7 @@ class Worker:
         self._batch_lock = threading.Lock()  # pending and the start of an upload: the main and the lease thread
         self.device: Device | None = None
         self.interval = min(1.0, s.lease_seconds / 4)
+        self.exit_code = 0  # the process's, once `run` returns (`install_signals`)
         self._slow_said = -math.inf  # when the lease thread last said that Redis is slow (`_say_slow`)
         self.ring = _Ring()
         logging.getLogger("clfarm").addHandler(self.ring)
@@ -248,15 +253,21 @@ class Worker:
 
     # -- process ----------------------------------------------------------------------
     def install_signals(self) -> None:
+        """SIGTERM, SIGINT and SIGHUP stop the worker, its tile given back; after a SIGHUP it exits with
+        `EXIT_HANG_UP` (`run`). A SIGHUP's default action killed it on the spot: its tile waited a lease and was
+        charged an attempt, and a terminal closed or a `kill -HUP` (a reload, to most daemons) is no failure of it."""
+
         def on_signal(signum, _frame):
             if self.stopping.is_set():
                 log.warning("second signal: exiting now")
                 os._exit(1)
             log.info("signal %d: releasing the current tile and exiting", signum)
+            if signum == signal.SIGHUP:
+                self.exit_code = EXIT_HANG_UP
             self.stopping.set()
 
-        signal.signal(signal.SIGTERM, on_signal)
-        signal.signal(signal.SIGINT, on_signal)
+        for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+            signal.signal(sig, on_signal)
 
     def run(self) -> None:
         from .device import default_device
@@ -1156,6 +1167,8 @@ def run(settings: Settings | None = None) -> None:
     worker = Worker(settings)
     worker.install_signals()
     worker.run()
+    if worker.exit_code:
+        raise SystemExit(worker.exit_code)
 
 
 if __name__ == "__main__":
