@@ -81,8 +81,15 @@ def get_image(job_id: str = JobPath, farm: Farm = Depends(get_farm), user: User 
     if job.frames > 1:
         raise ApiError(409, f"job {job_id} is a sequence of {job.frames} frames: GET /v1/jobs/{job_id}/frames/{{n}}/image.exr")
     path = farm.storage.image_path(job_id)
-    if job.state != JobState.done or not path.is_file():
+    if job.state != JobState.done:
         raise ApiError(409, f"job {job_id} is {job.state.value}; the image exists once it is done")
+    if not path.is_file():
+        # (before: "job J is done; the image exists once it is done", of a job that is done)
+        raise ApiError(
+            409,
+            f"job {job_id} is done, but its image is not in the farm's storage (jobs/{job_id}/image.exr: removed, or the "
+            "storage folder moved or replaced under the API?): submit its scene again",
+        )
     return FileResponse(path, media_type="image/x-exr", filename=f"{job_id}.exr", headers={"Cache-Control": RESULT})
 
 
