@@ -223,13 +223,13 @@ _TMP_NAME = re.compile(r"^\..+\.\d+\.[0-9a-f]{8}\.tmp(\.[a-z]+)?$")
 """The names `_tmp_name` makes."""
 
 
-def remove_abandoned(folder: str | os.PathLike, idle_seconds: float) -> list[Path]:
+def remove_abandoned(folder: str | os.PathLike, idle_seconds: float, now: float | None = None) -> list[Path]:
     """Remove the temporary files (`tmp_name`'s) in ``folder`` that nothing has written for ``idle_seconds``:
     those of a process killed mid-write (kill -9, a crash, a power cut), which nothing else removes (an
     upload's, a prepared BVH's: the disk filled up with them, one per upload cut short). Their age is read
     as `idle_files` reads it."""
     removed = []
-    for path in idle_files(folder, idle_seconds, _TMP_NAME):
+    for path in idle_files(folder, idle_seconds, _TMP_NAME, now):
         try:
             path.unlink()
             removed.append(path)
@@ -238,19 +238,27 @@ def remove_abandoned(folder: str | os.PathLike, idle_seconds: float) -> list[Pat
     return removed
 
 
-def idle_files(folder: str | os.PathLike, idle_seconds: float, name: re.Pattern[str]) -> list[Path]:
+def filesystem_now(folder: str | os.PathLike) -> float:
+    """The time now by the clock of the filesystem that holds ``folder`` (the mtime of a file made there); OSError
+    when none can be made there."""
+    probe = Path(folder) / f".probe.{os.getpid()}.{secrets.token_hex(4)}"
+    with open_private(probe):
+        pass
+    try:
+        return probe.stat().st_mtime
+    finally:
+        probe.unlink(missing_ok=True)
+
+
+def idle_files(folder: str | os.PathLike, idle_seconds: float, name: re.Pattern[str], now: float | None = None) -> list[Path]:
     """The files of ``folder`` whose names match ``name`` and that nothing has written for ``idle_seconds``. The
     files' age is measured against the mtime of a file made there now, by the filesystem's clock, not this
-    machine's: a process whose clock is off (or another host's, on shared storage) never takes a live file for idle."""
+    machine's: a process whose clock is off (or another host's, on shared storage) never takes a live file for idle.
+    ``now``: that time, read already (`filesystem_now`) for a walk over many folders of one filesystem."""
     folder = Path(folder)
     try:
-        probe = folder / f".probe.{os.getpid()}.{secrets.token_hex(4)}"
-        with open_private(probe):
-            pass
-        try:
-            now = probe.stat().st_mtime
-        finally:
-            probe.unlink(missing_ok=True)
+        if now is None:
+            now = filesystem_now(folder)
         names = [p for p in folder.iterdir() if name.match(p.name)]
     except OSError:  # no such folder yet, or not writable: nothing of ours there
         return []

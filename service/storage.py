@@ -38,12 +38,14 @@ from typing import TypeVar
 
 from .atomicfile import (
     atomic_path,
+    filesystem_now,
     idle_files,
     make_child,
     make_private,
     open_private,
     private_dir,
     protect_children,
+    remove_abandoned,
     tmp_name,
     write_atomic,
     write_new,
@@ -265,6 +267,23 @@ class Storage:
         except OSError:  # (no tmp/ to be made, say): removed in place, as before, rather than not at all
             trash = folder
         shutil.rmtree(trash, ignore_errors=True)
+
+    def remove_abandoned_results(self, idle_seconds: float) -> int:
+        """Remove the temporary files that nothing has written for ``idle_seconds`` in the jobs' folders (``jobs/<id>/``
+        and its ``tiles/``, ``photons/``, ``frames/``): a frame, a preview, a tile or a photon map being written when its
+        API was killed (-9, a crash, a power cut). The recovery loop writes the frame again; its temporary, as big as
+        the frame, stayed for good beside it. How many were removed."""
+        jobs = self.root / "jobs"
+        try:
+            now = filesystem_now(jobs)
+            folders = [p for p in jobs.iterdir() if p.is_dir()]
+        except OSError:  # no jobs yet, or the folder unusable: nothing of ours there
+            return 0
+        removed = 0
+        for job in folders:
+            for folder in (job, job / "tiles", job / "photons", job / "frames"):
+                removed += len(remove_abandoned(folder, idle_seconds, now))
+        return removed
 
     def remove_deleted_leftovers(self) -> int:
         """Finish the removals of deleted jobs' folders cut short (`delete_job`); how many there were."""

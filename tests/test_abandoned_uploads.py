@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 import httpx
-from farm_fixtures import farm_factory  # noqa: F401
+from farm_fixtures import farm_factory, tiny_scene  # noqa: F401
 
 
 def half_upload(farm, method: str, path: str, body: bytes) -> socket.socket:
@@ -68,3 +68,34 @@ def test_uploads_cut_short_by_a_killed_api_are_removed_at_its_start_and_never_se
     assert httpx.get(f"{farm.url}/v1/assets/{sha}").content == asset
     assert httpx.put(f"{farm.url}/v1/prepared/{key}", content=blob).status_code == 204
     assert httpx.get(f"{farm.url}/v1/prepared/{key}").content == blob
+
+
+def test_results_cut_short_by_a_killed_api_are_removed_from_the_jobs_folders_at_its_start(farm_factory):  # noqa: F811
+    """A frame being written when its API was killed: the recovery loop writes it again, and its temporary (as big as
+    the frame) stayed beside it for good. The same for a preview, a sequence's frame, a tile, a photon map. Now the
+    API's start removes those nothing has written for long, and keeps one being written and the results themselves."""
+    farm = farm_factory(workers=1)
+    jid = farm.client.submit(tiny_scene(width=16, height=16, spp=2, seed=3))["id"]
+    assert farm.wait_job(jid)["state"] == "done"
+    job = farm.data / "jobs" / jid
+    farm.api.kill()
+    farm.api.wait()
+    cut = [job / ".image.exr.4242.0123abcd.tmp.exr", job / ".preview.png.4242.89abcdef.tmp.png"]
+    others = (("frames", ".3.exr.4242.00ff00ff.tmp.exr"), ("tiles", ".0.exr.4242.11223344.tmp"), ("photons", ".p0-0.npy.4242.55667788.tmp"))
+    for sub, name in others:
+        (job / sub).mkdir(exist_ok=True)
+        cut.append(job / sub / name)
+    for path in cut:
+        path.write_bytes(b"half a file")
+        age(path, 3600)
+    live = job / ".image.exr.4243.deadbeef.tmp.exr"  # another API's, being written now
+    live.write_bytes(b"half")
+    kept = sorted(p.name for p in job.iterdir() if not p.name.startswith("."))
+    farm.start_api()
+    deadline = time.monotonic() + 30
+    while any(p.exists() for p in cut):
+        assert time.monotonic() < deadline, [p.name for p in cut if p.exists()]
+        time.sleep(0.05)
+    assert live.exists()
+    assert sorted(p.name for p in job.iterdir() if not p.name.startswith(".")) == kept and "image.exr" in kept
+    assert httpx.get(f"{farm.url}/v1/jobs/{jid}/image.exr").status_code == 200

@@ -283,6 +283,19 @@ def _remove_abandoned_uploads(settings: Settings) -> None:
             log.info("removed %d abandoned upload file(s) from %s (an API stopped mid-upload)", len(removed), folder.name)
 
 
+def _remove_abandoned_results(settings: Settings, storage: Storage) -> None:
+    """The temporary files of results an API killed mid-write left in the jobs' folders (a frame as big as the frame,
+    its preview, a tile, a photon map: `Storage.remove_abandoned_results`), idle as long as an abandoned upload."""
+    idle = max(600.0, 10 * settings.body_idle_timeout_seconds)
+    try:
+        removed = storage.remove_abandoned_results(idle)
+    except OSError as e:  # (the storage's own errors are the requests' to report)
+        log.warning("could not look for abandoned result files in the jobs' folders: %s", e)
+        return
+    if removed:
+        log.info("removed %d abandoned result file(s) from the jobs' folders (an API stopped mid-write)", removed)
+
+
 def _remove_unfinished_submits(settings: Settings, storage: Storage, queue: Queue) -> None:
     """The scene folders of submits whose outcome their API never learnt (Redis unreachable mid-submit, or the API
     killed then: `Storage.begin_submit`): removed where Redis has no such job, kept (the marker dropped) where it has.
@@ -327,10 +340,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         await run_in_threadpool(_remove_unfinished_submits, settings, storage, queue)
         await run_in_threadpool(_warn_of_eviction, queue)
         task = asyncio.create_task(_recovery_loop(farm))
+        # In the background: a walk over every job's folder, which a big farm's start need not wait for.
+        sweep = asyncio.create_task(run_in_threadpool(_remove_abandoned_results, settings, storage))
         try:
             yield
         finally:
             task.cancel()
+            sweep.cancel()
             farm.assembler.close()
             await farm.events.r.aclose()
             client.close()
