@@ -165,3 +165,24 @@ def test_the_sweep_enqueues_again_the_tasks_whose_stream_went_and_only_those(que
     while (task := queue.claim("w2")[0]) is not None:
         claimed.append((task.job, task.tile, task.attempt))
     assert sorted(claimed) == sorted([("j0", n, 1) for n in range(3)] + [("j1", n, 1) for n in range(2)] + [("j2", n, 1) for n in range(2)])
+
+
+def test_a_task_streams_consumer_group_destroyed_is_made_again_and_its_held_tasks_enqueued_again(queue):
+    """`XGROUP DESTROY` of the workers' group (by hand: eviction takes keys, not groups), a tile in a worker's hands:
+    every claim and renewal met NOGROUP (a script error: a worker's claim took it down). Now a claim
+    makes the group again (the stream's entries are delivered again, stale ones dropped), the held tile among them,
+    not charged again; its holder's renewal hears 'lost', the sweep finds nothing lost, and every tile is claimed
+    once."""
+    queue.heartbeat("w1", {"host": "test"})
+    queue.submit("j0", priority=50, tiles=3, fields=FIELDS)
+    held = queue.claim("w1")[0]
+    assert held is not None
+    queue.r.xgroup_destroy("clfarm:tasks:050", "workers")
+    assert queue.renew("w1", held) == "lost"
+    first = queue.claim("w2")[0]  # the group made again: the stream's entries are delivered again
+    assert (first.job, first.tile) == (held.job, held.tile)
+    assert queue.fail_lost_jobs(0, count=100) == (0, [], {})
+    claimed = [(first.job, first.tile, first.attempt)]
+    while (task := queue.claim("w2")[0]) is not None:
+        claimed.append((task.job, task.tile, task.attempt))
+    assert sorted(claimed) == [("j0", n, 1) for n in range(3)], claimed

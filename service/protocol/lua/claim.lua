@@ -60,7 +60,10 @@ local function adopt(sk, e, takeover)
     table.insert(blocked, {sk, id, arr, jid, n, kind})
     return nil
   end
-  local attempts = redis.call('HINCRBY', tk, 'a:' .. n, 1)
+  -- An entry read anew ('>') of a task already rendering: its group was made again (ensure_group) and its claim went
+  -- with the old one; the holder hears 'lost' at its next renewal. Not charged again.
+  local attempts = (not takeover and ts == 'rendering') and tonumber(redis.call('HGET', tk, 'a:' .. n) or '1')
+    or redis.call('HINCRBY', tk, 'a:' .. n, 1)
   if takeover then
     redis.call('HINCRBY', P .. ':stats', 'takeovers:' .. kind, 1)  -- farm_metrics
     emit(jid, 'takeover', ev(kind, n, {worker = worker, previous = prev or cjson.null, attempt = attempts}))
@@ -108,8 +111,9 @@ end
 for _, b in ipairs(redis.call('ZREVRANGE', P .. ':bands', 0, -1)) do
   local sk = band_key(b)
   -- A band whose stream Redis evicted has nothing to claim (its jobs' tasks went with it: lua/lost_records.lua
-  -- fails those jobs); the next enqueue at its priority makes it again (ensure_band).
-  if stream_exists(sk) then result = claim_in(sk) end
+  -- enqueues them again); the next enqueue at its priority makes it again (ensure_band). One whose group is gone
+  -- gets it again (ensure_group).
+  if ensure_group(sk) then result = claim_in(sk) end
   if result then break end
   if not stream_exists(sk) or redis.call('XLEN', sk) == 0 then redis.call('ZREM', P .. ':bands', b) end
 end

@@ -29,8 +29,21 @@ local function entries_at_risk(jid)
   if live == 0 then return false end
   local sk = band_key(redis.call('HGET', jk, 'priority') or '50')
   if not stream_exists(sk) then return true end
+  -- (made in the same ms as the job was queued: looked at, since the two may be a DEL apart; a job whose own submit
+  -- made the stream gets one pass that finds every entry there)
   local since = math.max(num(redis.call('HGET', jk, 'queued_at')), num(redis.call('HGET', jk, 'relinked_at')))
-  return num(redis.call('HGET', P .. ':streams', sk)) > since
+  return num(redis.call('HGET', P .. ':streams', sk)) >= since
+end
+
+-- Whether stream `sk` has entry `id` and it is this task's (a stream made again in the ms its old entries were added
+-- in gives new entries their ids: an id alone does not tell).
+local function has_entry(sk, id, jid, kind, n, ticket)
+  if not stream_exists(sk) then return false end
+  local e = redis.call('XRANGE', sk, id, id)[1]
+  if not e then return false end
+  local f = {}
+  for i = 1, #e[2], 2 do f[e[2][i]] = e[2][i + 1] end
+  return f['job'] == jid and (f['kind'] or 'tile') == kind and f['tile'] == tostring(n) and f['ticket'] == ticket
 end
 
 -- One task: enqueued again where its entry is gone. 1 if it was.
@@ -42,7 +55,7 @@ local function relink_task(jid, kind, tk, n, nsk)
   if s == 'rendering' then
     if pending(sk, id) then return 0 end
     redis.call('HINCRBY', tk, 'a:' .. n, -1)  -- (its claim counted an attempt; the stream's loss is no failure of it)
-  elseif stream_exists(sk) and #redis.call('XRANGE', sk, id, id) > 0 then
+  elseif has_entry(sk, id, jid, kind, n, redis.call('HGET', tk, 't:' .. n)) then
     return 0
   end
   enqueue(jid, kind, n, nsk)
@@ -65,8 +78,9 @@ local function relink_chunk(jid)
   for n = from, to - 1 do again = again + relink_task(jid, 'tile', tk, n, nsk) end
   again = again + num(redis.call('HGET', jk, 'relinked'))
   if to >= total then
-    -- Looked at up to the pass's start: a stream made again since then makes another pass.
-    redis.call('HSET', jk, 'relinked_at', redis.call('HGET', jk, 'relink_at') or NOW)
+    -- Looked at up to the pass's start: a stream made again since then makes another pass (the pass's own remaking
+    -- of it, in its first chunk's ms, does not).
+    redis.call('HSET', jk, 'relinked_at', num(redis.call('HGET', jk, 'relink_at') or NOW) + 1)
     redis.call('HDEL', jk, 'relink', 'relink_at', 'relinked')
     if again > 0 then
       log_lines(jid, {again .. ' task(s) enqueued again: their queue entries were gone (Redis lost the task stream ' .. nsk

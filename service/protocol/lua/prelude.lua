@@ -130,13 +130,31 @@ end
 -- XPENDING on it is a NOGROUP error, which failed every script that looked (a worker's claim took it down).
 local function stream_exists(sk) return redis.call('EXISTS', sk) == 1 end
 
+-- A stream whose consumer group is gone (an XGROUP DESTROY by hand) gets it again, from its first entry: the entries
+-- are delivered again (a claim drops the stale ones), and the tasks held under the old group are enqueued again by
+-- the sweep (lua/lost_records.lua: the stream's birth is now). Before, every claim met NOGROUP: a script error that
+-- took the workers down. Whether the stream exists.
+local function ensure_group(sk)
+  if not stream_exists(sk) then return false end
+  local made = redis.pcall('XGROUP', 'CREATE', sk, 'workers', '0')
+  if type(made) == 'table' and made.ok then redis.call('HSET', P .. ':streams', sk, NOW) end
+  return true
+end
+
+-- The pending entry `id` of stream `sk` ({id, consumer, idle, deliveries}), or nil: none, or no stream or group.
+local function pending_entry(sk, id)
+  if not stream_exists(sk) then return nil end
+  local p = redis.pcall('XPENDING', sk, 'workers', id, id, 1)
+  if p.err then return nil end  -- NOGROUP: the group is gone, and what it held with it
+  return p[1]
+end
+
 -- Whether a worker has read entry `id` of stream `sk` and not acknowledged it.
-local function pending(sk, id) return stream_exists(sk) and #redis.call('XPENDING', sk, 'workers', id, id, 1) > 0 end
+local function pending(sk, id) return pending_entry(sk, id) ~= nil end
 
 local function owns(sk, id, worker)
-  if not stream_exists(sk) then return false end
-  local p = redis.call('XPENDING', sk, 'workers', id, id, 1)
-  return #p > 0 and p[1][2] == worker
+  local p = pending_entry(sk, id)
+  return p ~= nil and p[2] == worker
 end
 
 -- A task's entry leaves its stream unless a worker holds it (a held one is dropped by its

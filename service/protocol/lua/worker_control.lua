@@ -32,7 +32,8 @@ elseif action == 'remove' then
   -- taken over by the others' claims; deleting the consumer would lose them).
   for _, b in ipairs(redis.call('ZRANGE', P .. ':bands', 0, -1)) do
     local sk = band_key(b)
-    if stream_exists(sk) and #redis.call('XPENDING', sk, 'workers', '-', '+', 1, worker) == 0 then
+    local held = stream_exists(sk) and redis.pcall('XPENDING', sk, 'workers', '-', '+', 1, worker)
+    if held and not held.err and #held == 0 then
       redis.pcall('XGROUP', 'DELCONSUMER', sk, 'workers', worker)
     end
   end
