@@ -84,7 +84,7 @@ local function relink_chunk(jid)
     redis.call('HDEL', jk, 'relink', 'relink_at', 'relinked')
     if again > 0 then
       log_lines(jid, {again .. ' task(s) enqueued again: their queue entries were gone (Redis lost the task stream ' .. nsk
-        .. ': a key evicted or deleted? the farm needs maxmemory-policy noeviction)'})
+        .. ' or its consumer group: a key evicted or deleted? the farm needs maxmemory-policy noeviction)'})
       ring()
     end
     return again, true
