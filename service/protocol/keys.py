@@ -5,7 +5,9 @@ Keys (prefix ``p``, default ``clfarm``)::
     p:seq                      INCR: job sequence numbers (ordering, cursors)
     p:jobs                     ZSET job id by seq; p:jobs:<state> the same per state
     p:job:<id>                 HASH job fields, counts n_<tile state> (photon_n_<state>), <state>_at
-                               times, stage, label:<kind>, after:<kind>, deps:<kind>, frames_gathering
+                               times, stage, label:<kind>, after:<kind>, deps:<kind>, frames_gathering,
+                               relink/relink_at/relinked/relinked_at (a pass over tasks whose stream entries
+                               Redis lost: lua/lost_records.lua)
     p:job:<id>:frames          HASH a sequence's frame i: c:i last tile done, a:i assembled, pd:i photon tasks done
     p:job:<id>:tiles           HASH per tile N: s:N state, a:N attempts, f:N fence,
                                t:N ticket, w:N worker, e:N error, fw:N the worker all its
