@@ -13,6 +13,8 @@ import redis
 from farm_fixtures import assert_same_image, farm_factory, redis_server, render_in_process, slow_spp, tiny_scene  # noqa: F401
 from test_queue_enqueue import queue  # noqa: F401  (the fixture: a Queue on a real redis-server)
 
+from service.protocol.tasks import Stage
+
 FIELDS = {"name": "t", "scene_sha256": "x", "width": 48, "height": 16, "spp": 1, "tile_size": 16}
 
 
@@ -186,3 +188,21 @@ def test_a_task_streams_consumer_group_destroyed_is_made_again_and_its_held_task
     while (task := queue.claim("w2")[0]) is not None:
         claimed.append((task.job, task.tile, task.attempt))
     assert sorted(claimed) == [("j0", n, 1) for n in range(3)], claimed
+
+
+def test_a_photon_jobs_stream_evicted_in_its_photon_pass_gets_its_photon_tasks_enqueued_again(queue):
+    """The photon tasks (the job's prerequisites) lose their entries with the stream, one in a worker's hands: the sweep
+    enqueues the photon tasks again (the gather tiles, waiting, have no entries to lose), and they open as before."""
+    queue.heartbeat("w1", {"host": "test"})
+    stages = [Stage("photon", 3, "photons"), Stage("tile", 2, "gather", after="photon")]
+    queue.submit("p0", priority=50, fields=FIELDS, stages=stages)
+    held = queue.claim("w1")[0]
+    assert held is not None and held.kind == "photon"
+    assert queue.r.delete("clfarm:tasks:050") == 1
+    assert queue.fail_lost_jobs(0, count=100) == (0, [], {"p0": 3})
+    photons = []
+    while (task := queue.claim("w2")[0]) is not None:
+        photons.append((task.kind, task.tile, task.attempt))
+        assert queue.complete(task.job, task.tile, task.fence, "w2", 0.1, task.kind)[0] in ("ok", "frame", "finalize")
+    assert sorted(photons[:3]) == [("photon", n, 1) for n in range(3)], photons
+    assert sorted(photons[3:]) == [("tile", n, 1) for n in range(2)], photons
