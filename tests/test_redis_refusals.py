@@ -130,3 +130,18 @@ def test_the_apis_outage_watcher_waits_until_a_full_redis_accepts_writes_again(r
         asyncio.run(scenario())
     finally:
         queue.r.close()
+
+
+def test_a_password_redis_refuses_is_named_as_the_farms_password(redis_server):  # noqa: F811
+    """Redis started again with another password than the farm's (a real redis-server, a wrong password): the error is a
+    refusal that says whose password it is (the API's 503 and log, the worker's wait), and it is waited out."""
+    from service.protocol.connection import refusal, unavailable_for_now
+
+    wrong = connect(redis_server.url.replace(f":{redis_server.password}@", ":not-the-password@"))
+    with pytest.raises(redis.AuthenticationError) as e:
+        wrong.ping()
+    wrong.close()
+    why = refusal(e.value)
+    assert why is not None and why.startswith("Redis refuses the farm's password (CLFARM_REDIS_PASSWORD"), why
+    assert unavailable_for_now(e.value)
+    assert refusal(redis.ConnectionError("Connection refused")) is None  # (unreachable is not a refusal)
