@@ -133,15 +133,39 @@ def test_the_apis_outage_watcher_waits_until_a_full_redis_accepts_writes_again(r
 
 
 def test_a_password_redis_refuses_is_named_as_the_farms_password(redis_server):  # noqa: F811
-    """Redis started again with another password than the farm's (a real redis-server, a wrong password): the error is a
-    refusal that says whose password it is (the API's 503 and log, the worker's wait), and it is waited out."""
-    from service.protocol.connection import refusal, unavailable_for_now
+    """Redis started again with another password than the farm's (a real redis-server, a wrong password): the error
+    says whose password it is (the API's 503 and log), and it is waited out as an unreachable Redis is."""
+    from service.protocol.connection import password_refused, unavailable_for_now
 
     wrong = connect(redis_server.url.replace(f":{redis_server.password}@", ":not-the-password@"))
     with pytest.raises(redis.AuthenticationError) as e:
         wrong.ping()
     wrong.close()
-    why = refusal(e.value)
+    why = password_refused(e.value)
     assert why is not None and why.startswith("Redis refuses the farm's password (CLFARM_REDIS_PASSWORD"), why
     assert unavailable_for_now(e.value)
-    assert refusal(redis.ConnectionError("Connection refused")) is None  # (unreachable is not a refusal)
+    assert password_refused(redis.ConnectionError("Connection refused")) is None
+
+
+def test_the_api_answers_503_naming_the_password_while_redis_refuses_it(tmp_path):
+    """The farm's Redis given another password under a running API (CONFIG SET requirepass, its connections killed so
+    that it must log in again): a submit is 503 naming the farm's password; the password back, the submit goes in."""
+    with start_farm(tmp_path / "farm", workers=0) as farm:
+        r = redis.Redis.from_url(farm.redis.url)
+        r.config_set("requirepass", "another-password")
+        try:
+            r.execute_command("CLIENT", "KILL", "TYPE", "normal", "SKIPME", "yes")
+            with pytest.raises(FarmError) as e:
+                farm.client.submit(tiny_scene(width=16, height=16, spp=1))
+            assert e.value.status == 503 and "Redis refuses the farm's password (CLFARM_REDIS_PASSWORD" in e.value.detail, e.value
+        finally:
+            r.config_set("requirepass", farm.redis.password)  # (this connection logged in before the change)
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                farm.client.submit(tiny_scene(width=16, height=16, spp=1))
+                break
+            except FarmError as again:
+                assert again.status == 503 and time.monotonic() < deadline, again
+                time.sleep(0.2)
+        r.close()

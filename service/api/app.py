@@ -43,7 +43,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from .. import __version__
 from ..atomicfile import remove_abandoned
 from ..events import AsyncEvents
-from ..protocol.connection import refusal
+from ..protocol.connection import password_refused, refusal
 from ..protocol.queue import Queue, connect
 from ..scene import Scene
 from ..settings import Settings, get_settings
@@ -121,7 +121,7 @@ def _install_error_handlers(app: FastAPI, redact: Redactor) -> None:
         if outage is None:  # (one per app: the first error creates it, with the farm's ping)
             outage = request.app.state.redis_outage = RedisOutage(request.app.state.farm.queue.writable)
         outage.failed(e)  # one line when Redis goes, one when it is back: not one per request
-        msg = refusal(e) or f"Redis is unavailable: {e}"  # out of memory, MISCONF...: the reason, to fix
+        msg = refusal(e) or password_refused(e) or f"Redis is unavailable: {e}"  # out of memory, MISCONF...: the reason, to fix
         return body(request, 503, msg, [msg], {"Retry-After": "1"})
 
     @app.exception_handler(JobDeleted)

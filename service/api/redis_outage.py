@@ -13,7 +13,7 @@ import asyncio
 import logging
 from collections.abc import Callable
 
-from ..protocol.connection import refusal
+from ..protocol.connection import password_refused, refusal
 
 log = logging.getLogger("clfarm.api")
 
@@ -35,7 +35,7 @@ class RedisOutage:
         if why is not None:  # it answers, and refuses writes: the watcher's probe is a write, so this ends once they go in
             log.warning("%s: requests that need it answer 503 until it accepts writes again", why)
         else:
-            log.warning("Redis is unreachable (%s): requests that need it answer 503 until it is back", error)
+            log.warning("Redis is unreachable (%s): requests that need it answer 503 until it is back", password_refused(error) or error)
         self._watcher = asyncio.get_running_loop().create_task(self._watch())
 
     async def _watch(self) -> None:

@@ -66,14 +66,7 @@ _REFUSAL_CODE = re.compile(r"(?:^|: -)(" + "|".join(_REFUSALS) + r")\b")
 def refusal(error: BaseException) -> str | None:
     """What a Redis error means where it is one that lasts only until Redis is well again (out of memory,
     MISCONF, a read-only replica, loading...): the reason to show, or None for any other error. Callers that
-    wait out an outage wait these out too: a worker or an assembly that gave up on one lost work that could finish.
-    A password Redis refuses (it was started again with another one) is one too, named as such: before, a submit
-    answered `Redis is unavailable: invalid username-password pair or user is disabled.`, which does not say whose."""
-    if isinstance(error, redis.AuthenticationError):
-        return (
-            "Redis refuses the farm's password (CLFARM_REDIS_PASSWORD, or the one in CLFARM_REDIS_URL; Redis started again "
-            f"with another requirepass?) ({error})"
-        )
+    wait out an outage wait these out too: a worker or an assembly that gave up on one lost work that could finish."""
     if not isinstance(error, redis.ResponseError):
         return None
     # (redis-py takes the code off the message of a plain command's OOM and READONLY: their classes say it)
@@ -81,6 +74,19 @@ def refusal(error: BaseException) -> str | None:
     found = _REFUSAL_CODE.search(str(error))
     code = mapped or (found.group(1) if found else None)
     return f"{_REFUSALS[code]} ({error})" if code else None
+
+
+def password_refused(error: BaseException) -> str | None:
+    """What an error means where it is Redis refusing the farm's password (it was started again with another one), or
+    None. It is an unreachable Redis as far as waiting goes (redis-py's AuthenticationError is a ConnectionError); this
+    names it for the API's 503 and log: before, a submit answered `Redis is unavailable: invalid username-password
+    pair or user is disabled.`, which does not say whose."""
+    if not isinstance(error, redis.AuthenticationError):
+        return None
+    return (
+        "Redis refuses the farm's password (CLFARM_REDIS_PASSWORD, or the one in CLFARM_REDIS_URL; Redis started again "
+        f"with another requirepass?) ({error})"
+    )
 
 
 def unavailable_for_now(error: BaseException) -> bool:
