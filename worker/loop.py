@@ -8,7 +8,9 @@ job's scene.
 
 * Registers and heartbeats (id, host, device, compute units, current tile)
   from a lease thread that also renews the lease of the tile being rendered,
-  every ``min(1 s, lease/4)``. A renew that finds the job cancelled, or the
+  a round every ``min(1 s, lease/4)`` from the start of the last (heartbeat,
+  mark and renewals in one round trip, so a Redis whose replies come 0.3
+  leases late still sees every lease renewed in time). A renew that finds the job cancelled, or the
   task taken over, stops the render at the next sample pass, so a cancel
   reaches a busy worker within about a second and frees it.
 * Keeps the renderers (parsed scene, BVH, device buffers) of recent jobs in
@@ -52,9 +54,10 @@ job's scene.
 * A task whose upload succeeded is no longer renewed (a renew racing the
   upload's answer hears 'done', not 'lost'): "lost the lease ... (taken
   over)" is logged only when another worker took the task over.
-* SIGTERM (or SIGINT) releases the current tile at the next sample pass (it
-  goes straight back to the queue, not counted as an attempt) and exits; a
-  second one exits at once (the lease then hands the tile on).
+* SIGTERM (or SIGINT, or SIGHUP) releases the current tile at the next sample pass (it
+  goes straight back to the queue, not counted as an attempt) and exits (0; 129 after a
+  SIGHUP, so that a supervisor starts it again); a second one exits at once (the lease
+  then hands the tile on).
 * A task still running after ``tile_timeout_seconds``, or a tile whose render
   reports no sample pass for ``tile_stall_seconds`` (hung), stops being renewed
   and fails with that reason (an attempt; the job fails once they are used up,
@@ -80,6 +83,7 @@ import contextlib
 import errno
 import functools
 import logging
+import math
 import os
 import secrets
 import signal
@@ -123,6 +127,9 @@ PRIORITY_CHECK_SECONDS = 0.1  # how late a higher-priority job may see a worker'
 # batch after every tile (each tile's claim and release events, over and over)
 PRIORITY_CHECK_MAX_SECONDS = 5.0
 EXIT_TASK_TIMEOUT = 75  # EX_TEMPFAIL: a task hung past tile_timeout_seconds; restart this worker
+# 128 + SIGHUP, as a shell reports a process the hangup killed: the worker was not asked to stop by its operator (SIGTERM,
+# a drain: exit 0), so a supervisor that restarts a failed worker (`clfarm up`, systemd's on-failure) starts it again.
+EXIT_HANG_UP = 129
 EXIT_ID_IN_USE = 78  # EX_CONFIG: another live worker has this worker's id (`Worker.check_id_free`)
 
 
@@ -233,6 +240,8 @@ class Worker:
         self._batch_lock = threading.Lock()  # pending and the start of an upload: the main and the lease thread
         self.device: Device | None = None
         self.interval = min(1.0, s.lease_seconds / 4)
+        self.exit_code = 0  # the process's, once `run` returns (`install_signals`)
+        self._slow_said = -math.inf  # when the lease thread last said that Redis is slow (`_say_slow`)
         self.ring = _Ring()
         logging.getLogger("clfarm").addHandler(self.ring)
         self._vanished: set[str] = set()  # jobs the API no longer knows, said once each
@@ -251,15 +260,21 @@ class Worker:
 
     # -- process ----------------------------------------------------------------------
     def install_signals(self) -> None:
+        """SIGTERM, SIGINT and SIGHUP stop the worker, its tile given back; after a SIGHUP it exits with
+        `EXIT_HANG_UP` (`run`). A SIGHUP's default action killed it on the spot: its tile waited a lease and was
+        charged an attempt, and a terminal closed or a `kill -HUP` (a reload, to most daemons) is no failure of it."""
+
         def on_signal(signum, _frame):
             if self.stopping.is_set():
                 log.warning("second signal: exiting now")
                 os._exit(1)
             log.info("signal %d: releasing the current tile and exiting", signum)
+            if signum == signal.SIGHUP:
+                self.exit_code = EXIT_HANG_UP
             self.stopping.set()
 
-        signal.signal(signal.SIGTERM, on_signal)
-        signal.signal(signal.SIGINT, on_signal)
+        for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+            signal.signal(sig, on_signal)
 
     def run(self) -> None:
         from .device import default_device
@@ -484,26 +499,44 @@ class Worker:
                     self._watch_timeout(current)
                 except Exception:  # never let the lease thread die
                     log.exception("watching the timeout of %s failed", current.task.name)
+            started = time.monotonic()
             try:
-                self.queue.heartbeat(self.id, self._info())
-                self._follow_mark(current)
-                if current is not None and not current.timed_out.is_set():
-                    self._renew(current)
                 # Every task this worker holds keeps its lease: one rendering, those claimed with it
                 # and not started, those waiting for their upload (which may take long while the API
-                # is down), those uploading; all but the one rendering in one round trip.
+                # is down), those uploading; with the heartbeat and the operator's mark, in one round
+                # trip (a slow Redis costs one reply's delay a round, not one per call).
+                renewing = current if current is not None and not current.timed_out.is_set() and not current.uploaded.is_set() else None
                 held = [cur for cur in [*self.queued, *(r.cur for r in self.pending), *self.uploading] if not cur.uploaded.is_set()]
-                if held:
-                    for cur, status in zip(held, self.queue.renew_many(self.id, [c.task for c in held]), strict=True):
-                        self._renewed(cur, status)
+                task, progress = (renewing.task, renewing.progress) if renewing is not None else (None, "")
+                mark, status, statuses = self.queue.lease_round(self.id, self._info(), task, progress, [c.task for c in held])
+                self._follow_mark(current, mark)
+                if renewing is not None and status is not None:
+                    self._renewed(renewing, status)
+                for cur, st in zip(held, statuses, strict=True):
+                    self._renewed(cur, st)
+                self._say_slow(time.monotonic() - started)
                 self._flush_stale_uploads()
             except (redis.RedisError, OSError) as e:
                 log.debug("lease thread: Redis unreachable (%s)", e)
-            time.sleep(self.interval)
+            # Rounds spaced from their starts: a slow reply shortens the wait, not the lease's margin.
+            time.sleep(max(self.interval / 4, self.interval - (time.monotonic() - started)))
 
-    def _follow_mark(self, current: _InFlight | None) -> None:
-        """Read the operator's mark; disabled, the task being rendered stops at its next pass and goes back."""
-        mark = self.queue.worker_mark(self.id)
+    def _say_slow(self, seconds: float) -> None:
+        """A WARNING (once a minute at most) when a lease round took over a quarter of the lease: Redis answers so
+        slowly that leases are at risk (a round over the lease loses this worker's tiles to others)."""
+        lease = self.settings.lease_seconds
+        now = time.monotonic()
+        if seconds > lease / 4 and now - self._slow_said >= 60.0:
+            self._slow_said = now
+            log.warning(
+                "Redis answered this worker's lease round in %.2f s (the lease is %g s): its tiles are taken over if that nears the lease",
+                seconds,
+                lease,
+            )
+
+    def _follow_mark(self, current: _InFlight | None, mark: str | None) -> None:
+        """Follow the operator's mark (read in the lease round); disabled, the task being rendered stops at its next
+        pass and goes back."""
         if mark != self.mark:
             log.info("worker %s: %s", self.id, mark or "enabled")
             self.mark = mark
@@ -1141,6 +1174,8 @@ def run(settings: Settings | None = None) -> None:
     worker = Worker(settings)
     worker.install_signals()
     worker.run()
+    if worker.exit_code:
+        raise SystemExit(worker.exit_code)
 
 
 if __name__ == "__main__":

@@ -44,7 +44,7 @@ from .. import __version__
 from ..atomicfile import remove_abandoned
 from ..events import AsyncEvents
 from ..prepared_store import PreparedStore
-from ..protocol.connection import refusal
+from ..protocol.connection import password_refused, refusal
 from ..protocol.queue import Queue, connect
 from ..scene import Scene
 from ..settings import Settings, get_settings
@@ -124,7 +124,7 @@ def _install_error_handlers(app: FastAPI, redact: Redactor) -> None:
         if outage is None:  # (one per app: the first error creates it, with the farm's ping)
             outage = request.app.state.redis_outage = RedisOutage(request.app.state.farm.queue.writable)
         outage.failed(e)  # one line when Redis goes, one when it is back: not one per request
-        msg = refusal(e) or f"Redis is unavailable: {e}"  # out of memory, MISCONF...: the reason, to fix
+        msg = refusal(e) or password_refused(e) or f"Redis is unavailable: {e}"  # out of memory, MISCONF...: the reason, to fix
         return body(request, 503, msg, [msg], {"Retry-After": "1"})
 
     @app.exception_handler(JobDeleted)
@@ -232,8 +232,9 @@ def _openapi(app: FastAPI):
 async def _recovery_loop(farm: Farm) -> None:
     """Finish assemblies whose API instance died (their guard lapsed); continue enqueueing the tiles of
     big jobs whose API stopped between chunks (service/api/enqueuer.py), first at start-up; fail the
-    active jobs whose task records Redis evicted (`Queue.fail_lost_jobs`, a page of them a period); remove the
-    jobs that ended more than job_retention_days ago (service/api/job_retention.py, a page a period)."""
+    active jobs whose task records Redis evicted, and enqueue again the tasks whose queue entries it lost
+    (`Queue.fail_lost_jobs`, a page of them a period); remove the jobs that ended more than job_retention_days
+    ago (service/api/job_retention.py, a page a period)."""
     period = max(0.5, min(10.0, farm.settings.lease_seconds / 3))
     lost_cursor = 0
     retention = RetentionSweep(farm)
@@ -248,9 +249,11 @@ async def _recovery_loop(farm: Farm) -> None:
         try:
             await run_in_threadpool(farm.enqueuer.recover)
             await run_in_threadpool(farm.assembler.recover)
-            lost_cursor, failed = await run_in_threadpool(farm.queue.fail_lost_jobs, lost_cursor)
+            lost_cursor, failed, requeued = await run_in_threadpool(farm.queue.fail_lost_jobs, lost_cursor)
             for job_id in failed:
                 log.warning("job %s failed: Redis has lost the records of its tasks (a key evicted?)", job_id)
+            for job_id, tasks in requeued.items():
+                log.warning("job %s: %d task(s) enqueued again: Redis lost their queue entries (a task stream evicted?)", job_id, tasks)
             await run_in_threadpool(retention.run)
         except redis.RedisError:
             pass  # Redis is down: try again next period
@@ -284,6 +287,19 @@ def _remove_abandoned_uploads(settings: Settings) -> None:
         removed = remove_abandoned(folder, idle)
         if removed:
             log.info("removed %d abandoned upload file(s) from %s (an API stopped mid-upload)", len(removed), folder.name)
+
+
+def _remove_abandoned_results(settings: Settings, storage: Storage) -> None:
+    """The temporary files of results an API killed mid-write left in the jobs' folders (a frame as big as the frame,
+    its preview, a tile, a photon map: `Storage.remove_abandoned_results`), idle as long as an abandoned upload."""
+    idle = max(600.0, 10 * settings.body_idle_timeout_seconds)
+    try:
+        removed = storage.remove_abandoned_results(idle)
+    except OSError as e:  # (the storage's own errors are the requests' to report)
+        log.warning("could not look for abandoned result files in the jobs' folders: %s", e)
+        return
+    if removed:
+        log.info("removed %d abandoned result file(s) from the jobs' folders (an API stopped mid-write)", removed)
 
 
 def _remove_unfinished_submits(settings: Settings, storage: Storage, queue: Queue) -> None:
@@ -339,10 +355,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         await run_in_threadpool(_remove_unfinished_submits, settings, storage, queue)
         await run_in_threadpool(_warn_of_eviction, queue)
         task = asyncio.create_task(_recovery_loop(farm))
+        # In the background: a walk over every job's folder, which a big farm's start need not wait for.
+        sweep = asyncio.create_task(run_in_threadpool(_remove_abandoned_results, settings, storage))
         try:
             yield
         finally:
             task.cancel()
+            sweep.cancel()
             farm.assembler.close()
             await farm.events.r.aclose()
             client.close()

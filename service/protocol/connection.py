@@ -76,6 +76,19 @@ def refusal(error: BaseException) -> str | None:
     return f"{_REFUSALS[code]} ({error})" if code else None
 
 
+def password_refused(error: BaseException) -> str | None:
+    """What an error means where it is Redis refusing the farm's password (it was started again with another one), or
+    None. It is an unreachable Redis as far as waiting goes (redis-py's AuthenticationError is a ConnectionError); this
+    names it for the API's 503 and log: before, a submit answered `Redis is unavailable: invalid username-password
+    pair or user is disabled.`, which does not say whose."""
+    if not isinstance(error, redis.AuthenticationError):
+        return None
+    return (
+        "Redis refuses the farm's password (CLFARM_REDIS_PASSWORD, or the one in CLFARM_REDIS_URL; Redis started again "
+        f"with another requirepass?) ({error})"
+    )
+
+
 def unavailable_for_now(error: BaseException) -> bool:
     """True for an error that says Redis cannot do it for now (unreachable, timed out, or a `refusal`)."""
     return isinstance(error, (redis.ConnectionError, redis.TimeoutError, QueueUnavailable)) or refusal(error) is not None
