@@ -77,7 +77,9 @@ def png_bytes(width: int = 4, height: int = 4, rgb=(200, 10, 10)) -> bytes:
         if texels.ndim == 1:
             texels = np.tile(texels, (height, width, 1))
         height, width, channels = texels.shape
-        out.open(path, oiio.ImageSpec(width, height, channels, oiio.UINT8))
+        spec = oiio.ImageSpec(width, height, channels, oiio.UINT8)
+        spec.attribute("oiio:UnassociatedAlpha", 1)  # the texels as given (else OIIO divides RGB by alpha on write)
+        out.open(path, spec)
         out.write_image(np.ascontiguousarray(texels))
         out.close()
         with open(path, "rb") as f:

@@ -15,7 +15,8 @@ works on the parsed JSON document. In order:
    component type against what glTF allows the attribute (KHR_mesh_quantization's
    integer positions, normals and uvs where the file uses it) — `_attributes`.
 4. Each primitive instance becomes an inline ``mesh`` in world space:
-   positions, normals (the inverse transpose), TEXCOORD_0 (v flipped to
+   positions, normals (the inverse transpose), uvs (TEXCOORD_0, or TEXCOORD_1
+   where the material's first texture samples it: `uv_set`; v flipped to
    clfarm's v-up convention, the material's KHR_texture_transform baked in);
    triangle strips and fans triangulated; a node whose matrix mirrors (negative determinant) has its winding reversed, as glTF says.
    Points and lines are skipped with a warning; COLOR_0 (RGB or RGBA, float or
@@ -405,6 +406,7 @@ class _GltfImport:
             "POSITION": (("VEC3",), QUANTIZED_POSITION if q else FLOAT, False),
             "NORMAL": (("VEC3",), QUANTIZED_DIRECTION if q else FLOAT, True),
             "TEXCOORD_0": (("VEC2",), QUANTIZED_TEXCOORD if q else UNORM, not q),
+            "TEXCOORD_1": (("VEC2",), QUANTIZED_TEXCOORD if q else UNORM, not q),  # a texture's texCoord 1 (uv_set)
             "TANGENT": (("VEC4",), QUANTIZED_DIRECTION if q else FLOAT, True),
             "COLOR_0": (("VEC3", "VEC4"), UNORM, True),  # RGB or RGBA: float, or normalized unsigned byte / short
         }
@@ -465,8 +467,9 @@ class _GltfImport:
             self.warnings.extend(mapped.warnings)
             name = _material_name(gl_mat, mat_index, materials)
             materials[name] = mapped.material
-            cache[key] = (name, mapped, baked_transform(mapped.textures, label, self.warnings))  # warned once per material
-        name, mapped, transform = cache[key]
+            transform = baked_transform(mapped.textures, label, self.warnings)  # warned once per material
+            cache[key] = (name, mapped, transform, uv_set(mapped.textures, label, self.warnings))
+        name, mapped, transform, (uv_index, uv_where) = cache[key]
         shape["material"] = name
         if mapped.emission is not None:
             shape["emission"] = mapped.emission
@@ -476,8 +479,12 @@ class _GltfImport:
                 shape["emission_texture"] = mapped.emission_texture
         if "COLOR_0" in layouts:
             self._vertex_colors(shape, layouts["COLOR_0"], mapped.material, where, label)
-        if "TEXCOORD_0" in layouts:
-            uv = decode_accessor(layouts["TEXCOORD_0"], self.buffers)
+        uv_name = f"TEXCOORD_{uv_index}"
+        if uv_name not in layouts and "TEXCOORD_0" in layouts:
+            self.warnings.append(f"{uv_where}.texCoord: {uv_index} — {where} has no {uv_name}; its TEXCOORD_0 is used")
+            uv_name = "TEXCOORD_0"
+        if uv_name in layouts:
+            uv = decode_accessor(layouts[uv_name], self.buffers)
             uv = texture_transform(uv, transform)
             uv[:, 1] = 1.0 - uv[:, 1]  # glTF's v runs down the image; clfarm's (OBJ's) up
             shape["uvs"] = uv.tolist()
@@ -520,8 +527,6 @@ class _GltfImport:
     def _texture(self, info: dict, where: str, colour: bool) -> dict | None:
         tex_index = info.get("index")
         tex = element(self.doc, "textures", tex_index, f"{where}.index")
-        if info.get("texCoord", 0) != 0:
-            self.warnings.append(f"{where}.texCoord: {info.get('texCoord')} — only TEXCOORD_0 is used")
         source = tex.get("source")
         if source is None:  # (a KTX2 or WebP image only: gltf_extensions.py)
             self.warnings.append(texture_warning(tex, tex_index, where) or f"textures[{tex_index}]: no source image; texture dropped")
@@ -768,9 +773,6 @@ def baked_transform(textures: list[tuple[str, dict]], label: str, warnings: list
         return IDENTITY
     chosen = uv_transform(textures[0][1], textures[0][0])
     for where, info in textures:
-        t = (info.get("extensions") or {}).get("KHR_texture_transform")
-        if isinstance(t, dict) and t.get("texCoord") not in (None, 0):
-            warnings.append(f"{where}: KHR_texture_transform.texCoord {t.get('texCoord')} ignored (TEXCOORD_0 is used)")
         if uv_transform(info, where) != chosen:
             warnings.append(
                 f"{where}: KHR_texture_transform {uv_transform(info, where)} differs from {textures[0][0]}'s {chosen}; "
@@ -779,13 +781,47 @@ def baked_transform(textures: list[tuple[str, dict]], label: str, warnings: list
     return chosen
 
 
+def texture_coordinate_set(info: dict) -> int:
+    """The TEXCOORD_n a textureInfo samples: KHR_texture_transform's ``texCoord`` where it has one (the extension
+    says it overrides the textureInfo's), else the textureInfo's ``texCoord``, else 0; anything but 0 or 1 is 0."""
+    t = (info.get("extensions") or {}).get("KHR_texture_transform")
+    index = t.get("texCoord") if isinstance(t, dict) and "texCoord" in t else info.get("texCoord", 0)
+    return index if index in (0, 1) and type(index) is int else 0
+
+
+def uv_set(textures: list[tuple[str, dict]], label: str, warnings: list[str]) -> tuple[int, str]:
+    """(n, where) of the one TEXCOORD_n a mesh's uvs are read from: the first texture's (the base colour's when
+    it has one: three.js's lightmap and Substance's detail files put it on TEXCOORD_1); a texture on another set
+    reads it too (warned). ``where`` names the texture the set comes from, for the importer's warnings."""
+    if not textures:
+        return 0, label
+    where0, info0 = textures[0]
+    chosen = texture_coordinate_set(info0)
+    for where, info in textures:
+        raw = ((info.get("extensions") or {}).get("KHR_texture_transform") or {}).get("texCoord", info.get("texCoord", 0))
+        if raw not in (0, 1):
+            warnings.append(f"{where}.texCoord: {raw!r} — only TEXCOORD_0 and TEXCOORD_1 are read; TEXCOORD_0 is used")
+        elif texture_coordinate_set(info) != chosen:
+            warnings.append(
+                f"{where}.texCoord: {texture_coordinate_set(info)} differs from {where0}'s {chosen}; "
+                f"{label}'s textures all read TEXCOORD_{chosen} (a mesh carries one set of uvs)"
+            )
+    return chosen, where0
+
+
 def texture_transform(uv: np.ndarray, transform: Transform) -> np.ndarray:
-    """KHR_texture_transform baked into the (glTF-convention) uvs: uv' = T · R · S · uv."""
+    """KHR_texture_transform baked into the (glTF-convention) uvs: uv' = T · R · S · uv.
+
+    R turns the uvs by ``rotation`` counter-clockwise in glTF's uv space, u right and v *down*: (1, 0) goes
+    to (cos θ, −sin θ), as the extension's text says (clarified by KhronosGroup/glTF#1624) and its sample model
+    TextureTransformTest checks, and as Blender's importer, Babylon and three.js do. The README's GLSL listing,
+    mat3(cos, sin, 0, −sin, cos, 0, …), column-major, is the counter-clockwise turn of a v-*up* space, the
+    other way (KhronosGroup/glTF#1563, open): read literally it turned clfarm's textures the wrong way."""
     if transform == IDENTITY:
         return uv
     offset, rotation, scale = transform
     c, s = math.cos(rotation), math.sin(rotation)
-    rot = np.array([[c, -s], [s, c]])  # the extension's GLSL mat3(cos, sin, 0, -sin, cos, 0, ...) is column-major
+    rot = np.array([[c, s], [-s, c]])
     return (uv * np.asarray(scale)) @ rot.T + np.asarray(offset)
 
 

@@ -4,7 +4,7 @@
 against ``max_texture_texels`` without decoding it; `load_texture` returns the
 linear-RGB reflectance, float32 ``(height, width, 3)`` with row 0 the top of
 the picture, clamped to [0, 1]. Grey images are broadcast to RGB; alpha is
-dropped. An image that does not parse, is truncated or corrupt (a decoder
+dropped (the colour as stored, not multiplied by it). An image that does not parse, is truncated or corrupt (a decoder
 that reports an error, even one that filled the rest with grey, as libjpeg
 does), or holds non-finite values, raises `TextureFileError` with the reason.
 
@@ -50,7 +50,14 @@ def _open(path: str, format: str):
         raise TextureFileError(
             f"not a readable image: the file is not {format.upper()} (nor PNG, JPEG, TIFF, OpenEXR or HDR: its content is another format)"
         )
-    inp = oiio.ImageInput.open(path)
+    # the pixels as stored: OpenImageIO's PNG (and TIFF, TGA) readers multiply a straight-alpha image's colour by
+    # its alpha unless told the file is unassociated, and a texture's colour is its RGB alone (glTF: "any alpha
+    # value is ignored" in OPAQUE, a MASK's kept texels keep their colour): an RGBA texel of alpha 0.5 rendered
+    # at half its colour (bench/gltf_against_blender.py's mask case against Cycles). EXR is associated by
+    # definition; its reader ignores the hint.
+    config = oiio.ImageSpec()
+    config.attribute("oiio:UnassociatedAlpha", 1)
+    inp = oiio.ImageInput.open(path, config)
     if inp is None:
         raise TextureFileError(f"not a readable image: {oiio.geterror().strip() or 'unknown format'}")
     if inp.format_name() not in _ALLOWED:  # another reader took a file the texture readers rejected on open
