@@ -506,6 +506,16 @@ def case_metal_rough_texture(g, rng, folder):
     )
 
 
+def case_metal(g, rng, folder):
+    """The metal-rough-texture case's sphere in its factors alone (metallic 1, roughness 0.9): what the material
+    model differs by, without the texture."""
+    p, nn, uv, idx = sphere(0.7)
+    mat = g.material([0.9, 0.6, 0.3], metallic=1.0, roughness=0.9)
+    g.node(
+        mesh=g.mesh({"POSITION": g.accessor(p), "NORMAL": g.accessor(nn)}, g.accessor(idx, U16, target=34963), mat), translation=[0, 0.7, 0]
+    )
+
+
 def case_default_material(g, rng, folder):
     """A primitive without a material: glTF's default (white, metallic 1, roughness 1)."""
     g.node(mesh=_cube_mesh(g, None), translation=[0.0, 0.5, 0.0], rotation=quaternion(_rot_y(0.4)))
@@ -551,6 +561,7 @@ CASES = {
     "double-sided": case_double_sided,
     "mask": case_mask,
     "metal-rough-texture": case_metal_rough_texture,
+    "metal": case_metal,
     "default-material": case_default_material,
     "scenes": case_scenes,
     "camera-aspect": _camera_case({"type": "perspective", "perspective": {"yfov": 0.7, "aspectRatio": 1.5, "znear": 0.05}}, (96, 64)),
@@ -585,7 +596,9 @@ def write_case(name: str, seed: int, folder: Path) -> tuple[Path, tuple[int, int
 # ---------------------------------------------------------------- the renders
 
 
-def render_blender(bpy, path: Path, film: tuple[int, int], out: Path, spp: int, seeds: list[int]) -> list[np.ndarray]:
+def render_blender(
+    bpy, path: Path, film: tuple[int, int], out: Path, spp: int, seeds: list[int], single_scatter: bool = False
+) -> list[np.ndarray]:
     from .blender_exports import render_cycles
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -605,6 +618,11 @@ def render_blender(bpy, path: Path, film: tuple[int, int], out: Path, spp: int, 
                 obj.data.shadow_soft_size = 0.0
             if obj.data.type == "SUN":
                 obj.data.angle = 0.0
+    if single_scatter:  # Principled's GGX without its multiple-scattering term: glTF's BRDF is single-scattering
+        for mat in bpy.data.materials:
+            for node in mat.node_tree.nodes if mat.node_tree else []:
+                if node.type == "BSDF_PRINCIPLED":
+                    node.distribution = "GGX"
     return [render_cycles(bpy, out.with_name(f"{out.stem}-{s}.exr"), spp, s, False, None) for s in seeds]
 
 
@@ -629,7 +647,7 @@ def run_case(bpy, name: str, args) -> dict:
         seeds = [0, 1]
         scene, warnings = clfarm_import(path, film, args.spp, folder / "clfarm")
         ours = [render_clfarm(scene, folder / "clfarm", s, None) for s in seeds]
-        theirs = render_blender(bpy, path, film, folder / "cycles.exr", args.spp, seeds)
+        theirs = render_blender(bpy, path, film, folder / "cycles.exr", args.spp, seeds, args.single_scatter)
         _write_exr(folder / "clfarm.exr", sum(ours) / 2)
         _write_exr(folder / "cycles.exr", sum(theirs) / 2)
         row.update(compare(ours, theirs), warnings=warnings)
@@ -658,6 +676,7 @@ def main() -> None:
     ap.add_argument("--only", default=None, help="cases, comma separated (" + ", ".join(CASES) + ")")
     ap.add_argument("--spp", type=int, default=64)
     ap.add_argument("--seed", type=int, default=1, help="the generator's seed (colours, placements)")
+    ap.add_argument("--single-scatter", action="store_true", help="Cycles' Principled BSDFs set to GGX (not multiscatter GGX)")
     ap.add_argument("--write-only", action="store_true", help="write the files, render nothing")
     args = ap.parse_args()
     names = args.only.split(",") if args.only else list(CASES)
