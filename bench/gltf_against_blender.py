@@ -348,6 +348,21 @@ def _textured_quad(g, folder, mat_extra: dict, uv_attrs: dict | None = None, nam
     return attrs
 
 
+def case_texture_flat(g, rng, folder):
+    """A texture of one colour (the checker's red, yellow and blue in three bands, 16 texels each, no checker
+    edges): the textured cases' colour decoding without their filtering."""
+    img = np.zeros((48, 48, 3))
+    img[:16], img[16:32], img[32:] = [0.8, 0.1, 0.1], [0.9, 0.8, 0.2], [0.1, 0.3, 0.7]
+    tex = g.texture("bands.png", img, folder, {"magFilter": 9728, "wrapS": 33071, "wrapT": 33071})
+    p, n, uv, idx = quad(1.6)
+    mat = g.material([1.0, 1.0, 1.0], doubleSided=True, pbr={"baseColorTexture": {"index": tex}})
+    upright = np.eye(4)
+    upright[:3, :3] = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]])
+    upright[:3, 3] = [0.0, 0.9, 0.5]
+    attrs = {"POSITION": g.accessor(p), "NORMAL": g.accessor(n), "TEXCOORD_0": g.accessor(uv)}
+    g.node(mesh=g.mesh(attrs, g.accessor(idx, U16, target=34963), mat), matrix=column_major(upright))
+
+
 def case_texcoord1(g, rng, folder):
     """TEXCOORD_0 and TEXCOORD_1, the base colour texture on texCoord 1 (three.js's aoMap / lightmap files)."""
     p, n, uv, idx = quad(1.6)
@@ -545,6 +560,7 @@ CASES = {
     "hierarchy": case_hierarchy,
     "mirror": case_mirror,
     "no-normals": case_no_normals,
+    "texture-flat": case_texture_flat,
     "texcoord1": case_texcoord1,
     "texcoord1-unused": case_texcoord1_unused,
     "uv-ubyte": case_uv_normalized,
