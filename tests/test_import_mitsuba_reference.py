@@ -49,7 +49,7 @@ SCENES = {
     "glass": (512, []),
     "textured": (128, []),
     "rough": (1024, []),
-    "rough_glass": (512, []),
+    "rough_glass": (1536, []),  # (three delta lights: since the lights are picked half evenly, 512 spp read 0.54 % red)
     "beckmann": (512, []),
     "ortho_envmap": (128, []),
     "wrap": (64, []),
