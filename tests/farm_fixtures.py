@@ -95,6 +95,15 @@ class TestFarm(LocalFarm):
                 )
             time.sleep(0.05)
 
+    def wait_rendering(self, job_id: str, timeout: float = 60.0) -> dict:
+        """The job once a worker renders one of its tiles (its counts' ``rendering`` above 0)."""
+        deadline = time.monotonic() + timeout
+        while (job := self.client.job(job_id))["counts"]["rendering"] == 0:
+            if time.monotonic() > deadline:
+                raise AssertionError(f"no tile of job {job_id} rendering after {timeout} s: {job['counts']}\n" + self.log_tail("worker0"))
+            time.sleep(0.02)
+        return job
+
     def wait_workers(self, n: int, timeout: float = 60.0) -> list[dict]:
         deadline = time.monotonic() + timeout
         while True:

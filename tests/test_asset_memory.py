@@ -286,6 +286,17 @@ def test_an_envmap_peaks_near_its_device_bytes(tmp_path):
     assert got["increment"] < got["device"] + 2 * BAND_TEXELS * 12 + DIST_BAND * 64, got  # (measured: 90 MiB; before: 139)
 
 
+def _nrrd_volume() -> Volume:
+    """A volume of an NRRD grid ``g.nrrd`` over [-1, 1]³."""
+    return Volume(
+        format="nrrd",
+        file="g.nrrd",
+        bounds={"min": [-1, -1, -1], "max": [1, 1, 1]},
+        transfer={"points": [[0, 0, 0, 0, 0], [1, 1, 1, 1, 1]]},
+        step=0.05,
+    )
+
+
 def gzip_nrrd(grid: np.ndarray, codec: str = "gzip", skip: int = 0) -> bytes:
     import bz2
     import gzip
@@ -304,13 +315,7 @@ def test_a_compressed_nrrd_grid_read_by_slabs_equals_the_grid(monkeypatch, codec
     grid = rng.random((13, 5, 7)).astype(np.float32)
     for slab_voxels, skip in ((1, 0), (70, 3), (1 << 22, 0)):  # slabs of one plane, two planes, the whole grid
         monkeypatch.setattr(vf, "FINITE_CHECK_VOXELS", slab_voxels)
-        vol = Volume(
-            format="nrrd",
-            file="g.nrrd",
-            bounds={"min": [-1, -1, -1], "max": [1, 1, 1]},
-            transfer={"points": [[0, 0, 0, 0, 0], [1, 1, 1, 1, 1]]},
-            step=0.05,
-        )
+        vol = _nrrd_volume()
         data = gzip_nrrd(grid, codec, skip)
         np.testing.assert_array_equal(vf.load_grid(data, vol), grid)
         assert vf.grid_problem(data, vol, 10**6) is None
@@ -328,13 +333,7 @@ def test_a_backwards_byte_skip_is_refused_with_compressed_data_as_teem_refuses_i
     "can do backwards byte skip only in raw encoding"); with gzip it had to be inflated whole first."""
     import service.scene.volumefile as vf
 
-    vol = Volume(
-        format="nrrd",
-        file="g.nrrd",
-        bounds={"min": [-1, -1, -1], "max": [1, 1, 1]},
-        transfer={"points": [[0, 0, 0, 0, 0], [1, 1, 1, 1, 1]]},
-        step=0.05,
-    )
+    vol = _nrrd_volume()
     grid = np.ones((2, 3, 4), np.float32)
     data = gzip_nrrd(grid, codec, 0).replace(b"byte skip: 0", b"byte skip: -1")
     with pytest.raises(vf.VolumeFileError, match=f"byte skip -1 .* only valid with raw encoding, not {codec}"):

@@ -36,10 +36,7 @@ def test_redis_flushed_under_a_running_job(farm_factory, tmp_path):
     assert kept, "the finished job's image is not in the farm's folder"
     lost = farm.client.submit(tiny_scene(width=32, height=32, spp=slow_spp(0.5), seed=5))["id"]
     log_path = farm.logs / "worker0.log"
-    deadline = time.monotonic() + 60
-    while farm.client.job(lost)["counts"]["rendering"] == 0:
-        assert time.monotonic() < deadline, farm.log_tail("worker0")
-        time.sleep(0.02)
+    farm.wait_rendering(lost)
     redis.Redis.from_url(farm.redis_url).flushall()  # what a restart without AOF leaves: nothing
     log = _wait_for(log_path, f"job {lost} no longer exists on the farm")
     assert log.count(f"job {lost} no longer exists") == 1, log

@@ -7,8 +7,6 @@ processes; the eviction is a DEL of the two keys."""
 
 from __future__ import annotations
 
-import time
-
 import redis
 from farm_fixtures import assert_same_image, farm_factory, redis_server, render_in_process, slow_spp, tiny_scene  # noqa: F401
 from test_queue_enqueue import queue  # noqa: F401  (the fixture: a Queue on a real redis-server)
@@ -53,10 +51,7 @@ def test_a_running_jobs_stream_and_tile_hash_evicted_fail_it_and_a_retry_renders
     farm.wait_workers(1)
     scene = tiny_scene(width=32, height=32, spp=slow_spp(0.5), seed=9)
     jid = farm.client.submit(scene)["id"]
-    deadline = time.monotonic() + 60
-    while farm.client.job(jid)["counts"]["rendering"] == 0:
-        assert time.monotonic() < deadline, farm.log_tail("worker0")
-        time.sleep(0.02)
+    farm.wait_rendering(jid)
     r = redis.Redis.from_url(farm.redis.url)
     _evict_tasks(r, jid)  # a tile in a worker's hands, the others queued: all their entries gone
     _fails_then_renders_on_retry(farm, jid, scene, tmp_path / "running.exr")
@@ -133,10 +128,7 @@ def test_a_running_jobs_stream_evicted_alone_is_queued_again_and_renders(farm_fa
     farm.wait_workers(1)
     scene = tiny_scene(width=32, height=32, spp=slow_spp(0.5), seed=9)
     jid = farm.client.submit(scene)["id"]
-    deadline = time.monotonic() + 60
-    while farm.client.job(jid)["counts"]["rendering"] == 0:
-        assert time.monotonic() < deadline, farm.log_tail("worker0")
-        time.sleep(0.02)
+    farm.wait_rendering(jid)
     r = redis.Redis.from_url(farm.redis.url)
     _evict_stream_alone(r)
     _renders_whole(farm, jid, scene, tmp_path / "running.exr")

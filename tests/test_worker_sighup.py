@@ -7,7 +7,6 @@ Real redis-server, API and worker processes; `clfarm up`'s own supervisor."""
 from __future__ import annotations
 
 import signal
-import time
 
 from farm_fixtures import assert_same_image, farm_factory, render_in_process, slow_spp, tiny_scene  # noqa: F401
 
@@ -19,10 +18,7 @@ def test_a_worker_hung_up_gives_its_tile_back_exits_129_and_is_started_again(far
     farm.start_supervisor(on_restart=lambda i, code: restarts.append((i, code)))
     scene = tiny_scene(width=32, height=32, spp=slow_spp(2.0), seed=6)
     jid = farm.client.submit(scene)["id"]
-    deadline = time.monotonic() + 60
-    while farm.client.job(jid)["counts"]["rendering"] == 0:
-        assert time.monotonic() < deadline, farm.log_tail("worker0")
-        time.sleep(0.02)
+    farm.wait_rendering(jid)
     first = farm.workers[0]
     first.send_signal(signal.SIGHUP)
     assert first.wait(timeout=60) == 129, farm.log_tail("worker0")
