@@ -137,13 +137,7 @@ def uv_sphere_obj(n_u: int = 16, n_v: int = 8, style: str = "plain") -> str:
     smooths it unless face_normals, clfarm shades it flat). ``crossed``: the same sphere with its ``vt`` and
     ``vn`` lists written in other orders, so each corner's three indices differ. ``reversed``: every face's
     winding turned (the vertex normals still point out)."""
-    pos, uvs = [], []
-    for j in range(n_v + 1):
-        theta = math.pi * j / n_v
-        for i in range(n_u + 1):
-            phi = 2 * math.pi * i / n_u
-            pos.append((math.sin(theta) * math.cos(phi), math.cos(theta), math.sin(theta) * math.sin(phi)))
-            uvs.append((i / n_u, 1 - j / n_v))
+    pos, uvs = _ball(n_u, n_v)
     n = len(pos)
     vt_of = list(range(n)) if style != "crossed" else [n - 1 - k for k in range(n)]  # vertex k's uv at line vt_of[k]
     vn_of = list(range(n)) if style != "crossed" else [(k * 7 + 3) % n for k in range(n)]  # 7 is prime to n (153)

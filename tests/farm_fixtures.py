@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from redis_proxy import RedisProxy
 
 from service.client import FarmClient, FarmError
 from service.localfarm import LocalFarm, listen_on
@@ -167,6 +168,22 @@ def start_farm(data: Path, workers: int = 1, lease: float = 2.0, env: dict | Non
         yield farm
     finally:
         farm.stop()
+
+
+@contextlib.contextmanager
+def farm_behind_proxy(root: Path, settings: Settings) -> Iterator[tuple[TestFarm, RedisProxy, PrivateRedis]]:
+    """A private Redis, a `RedisProxy` in front of it and the API (no workers) reaching Redis through the proxy;
+    stopped in the reverse order."""
+    server = PrivateRedis(root / "redis").start()
+    proxy = RedisProxy(server.socket, root / "proxy.sock")
+    farm = TestFarm(settings, workers=0, data_dir=root / "farm", redis_url=f"unix://:{server.password}@{proxy.path}")
+    try:
+        farm.start()
+        yield farm, proxy, server
+    finally:
+        farm.stop()
+        proxy.close()
+        server.stop()
 
 
 @pytest.fixture

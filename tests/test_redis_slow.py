@@ -12,7 +12,15 @@ from collections.abc import Iterator
 
 import pytest
 import redis
-from farm_fixtures import TestFarm, assert_same_image, redis_server, render_in_process, slow_spp, tiny_scene  # noqa: F401
+from farm_fixtures import (  # noqa: F401
+    TestFarm,
+    assert_same_image,
+    farm_behind_proxy,
+    redis_server,
+    render_in_process,
+    slow_spp,
+    tiny_scene,
+)
 from redis_proxy import RedisProxy
 from test_queue_enqueue import queue  # noqa: F401  (the fixture: a Queue on a real redis-server)
 
@@ -24,18 +32,8 @@ LEASE = 2.0
 
 @pytest.fixture
 def slow_redis_farm(tmp_path) -> Iterator[tuple[TestFarm, RedisProxy, PrivateRedis]]:
-    server = PrivateRedis(tmp_path / "redis").start()
-    proxy = RedisProxy(server.socket, tmp_path / "proxy.sock")
-    farm = TestFarm(
-        Settings(lease_seconds=LEASE), workers=0, data_dir=tmp_path / "farm", redis_url=f"unix://:{server.password}@{proxy.path}"
-    )
-    try:
-        farm.start()
-        yield farm, proxy, server
-    finally:
-        farm.stop()
-        proxy.close()
-        server.stop()
+    with farm_behind_proxy(tmp_path, Settings(lease_seconds=LEASE)) as farm_proxy_server:
+        yield farm_proxy_server
 
 
 def test_a_job_under_a_steady_delay_of_a_third_of_the_lease_ends_done_with_nothing_taken_over(slow_redis_farm, tmp_path):

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 import redis
-from farm_fixtures import TestFarm, farm_factory, tiny_scene  # noqa: F401
+from farm_fixtures import TestFarm, farm_behind_proxy, farm_factory, tiny_scene  # noqa: F401
 from redis_proxy import RedisProxy
 from test_redis_refusals import misconf, out_of_memory
 
@@ -60,16 +60,8 @@ def test_a_submit_redis_refuses_leaves_no_files(farm_factory, tmp_path, fault):
 @pytest.fixture
 def proxied(tmp_path) -> Iterator[tuple[TestFarm, RedisProxy, PrivateRedis]]:
     """Redis and the API, no workers; the API reaches Redis through a `RedisProxy`."""
-    server = PrivateRedis(tmp_path / "redis").start()
-    proxy = RedisProxy(server.socket, tmp_path / "proxy.sock")
-    farm = TestFarm(Settings(), workers=0, data_dir=tmp_path / "farm", redis_url=f"unix://:{server.password}@{proxy.path}")
-    try:
-        farm.start()
-        yield farm, proxy, server
-    finally:
-        farm.stop()
-        proxy.close()
-        server.stop()
+    with farm_behind_proxy(tmp_path, Settings()) as farm_proxy_server:
+        yield farm_proxy_server
 
 
 def submit_sha() -> bytes:
