@@ -46,13 +46,18 @@ def test_a_queued_jobs_stream_and_tile_hash_evicted_fail_it_and_a_retry_renders_
     assert "NOGROUP" not in (farm.logs / "worker0.log").read_text()
 
 
-def test_a_running_jobs_stream_and_tile_hash_evicted_fail_it_and_a_retry_renders_it(farm_factory, tmp_path):
+def _a_job_rendering(farm_factory):
+    """(farm, scene, job id, a Redis client): one worker (lease 1 s) rendering the first of the job's four tiles."""
     farm = farm_factory(workers=1, lease=1.0)
     farm.wait_workers(1)
     scene = tiny_scene(width=32, height=32, spp=slow_spp(0.5), seed=9)
     jid = farm.client.submit(scene)["id"]
     farm.wait_rendering(jid)
-    r = redis.Redis.from_url(farm.redis.url)
+    return farm, scene, jid, redis.Redis.from_url(farm.redis.url)
+
+
+def test_a_running_jobs_stream_and_tile_hash_evicted_fail_it_and_a_retry_renders_it(farm_factory, tmp_path):
+    farm, scene, jid, r = _a_job_rendering(farm_factory)
     _evict_tasks(r, jid)  # a tile in a worker's hands, the others queued: all their entries gone
     _fails_then_renders_on_retry(farm, jid, scene, tmp_path / "running.exr")
     assert farm.workers[0].poll() is None, farm.log_tail("worker0")
@@ -124,12 +129,7 @@ def test_a_queued_jobs_stream_evicted_alone_is_queued_again_and_renders(farm_fac
 def test_a_running_jobs_stream_evicted_alone_is_queued_again_and_renders(farm_factory, tmp_path):
     """A tile in a worker's hands (its claim went with the stream) and the others queued: all are rendered, the
     tile taken from the worker is not charged to it."""
-    farm = farm_factory(workers=1, lease=1.0)
-    farm.wait_workers(1)
-    scene = tiny_scene(width=32, height=32, spp=slow_spp(0.5), seed=9)
-    jid = farm.client.submit(scene)["id"]
-    farm.wait_rendering(jid)
-    r = redis.Redis.from_url(farm.redis.url)
+    farm, scene, jid, r = _a_job_rendering(farm_factory)
     _evict_stream_alone(r)
     _renders_whole(farm, jid, scene, tmp_path / "running.exr")
     tiles = farm.client.job(jid, tiles=True)["tiles"]
