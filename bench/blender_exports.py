@@ -45,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .cycles_scene import black_world
 from .scene_fuzz import compare
 
 SIZE = 128
@@ -73,12 +74,7 @@ def _reset(bpy) -> None:
     bs = bpy.context.scene
     bs.render.resolution_x = bs.render.resolution_y = SIZE
     bs.render.resolution_percentage = 100
-    world = bpy.data.worlds.new("world")
-    world.use_nodes = True
-    bg = next(n for n in world.node_tree.nodes if n.type == "BACKGROUND")
-    bg.inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
-    bg.inputs["Strength"].default_value = 0.0
-    bs.world = world
+    bs.world = black_world(bpy)
 
 
 def _principled(bpy, name: str, color, metallic: float = 0.0, roughness: float = 0.5, texture: str | None = None):

@@ -40,6 +40,16 @@ from .mitsuba_scene import Unsupported, _matrix
 THREADS = 2
 
 
+def black_world(bpy):
+    """A new world that emits nothing (Blender's default world is a 0.05 grey)."""
+    world = bpy.data.worlds.new("black")
+    world.use_nodes = True
+    background = next(n for n in world.node_tree.nodes if n.type == "BACKGROUND")
+    background.inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
+    background.inputs["Strength"].default_value = 0.0
+    return world
+
+
 def _rgb(value) -> tuple[float, float, float, float]:
     v = list(value) if isinstance(value, (list, tuple)) else [float(value)] * 3
     return (float(v[0]), float(v[1]), float(v[2]), 1.0)
@@ -171,12 +181,7 @@ def build_cycles(scene_path: str | Path, spp: int) -> None:
     c.filter_width = 3.0 * float(scene.film.filter.sigma)
     bs.view_settings.view_transform = "Standard"
     # a black world: Blender's default world is a 0.05 grey, which lights the open box
-    world = bpy.data.worlds.new("black")
-    world.use_nodes = True
-    background = next(n for n in world.node_tree.nodes if n.type == "BACKGROUND")
-    background.inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
-    background.inputs["Strength"].default_value = 0.0
-    bs.world = world
+    bs.world = black_world(bpy)
 
     cam_data = bpy.data.cameras.new("camera")
     cam_data.type = "PERSP"
