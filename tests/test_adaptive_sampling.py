@@ -51,9 +51,10 @@ def test_the_error_target_is_met_against_a_high_spp_reference(renders):
     assert errors[stopped].max() <= 1.5 * THRESHOLD, (errors, spp)
     hard = stopped & (spp > 8)  # blocks that needed more than min_spp
     assert hard.sum() >= 6 and np.sqrt(np.mean(errors[hard] ** 2)) <= 1.1 * THRESHOLD, (errors, spp)
-    # Without adaptivity, min_spp everywhere misses the target: the comparison means something.
+    # Without adaptivity, min_spp everywhere misses the target: the comparison means something (1.85x the target
+    # since the light selection's even half, which makes this sky-and-light scene less noisy: 2x before)
     coarse = render_in_process(tiny_scene(32, 32, 16, spp=8, seed=1))
-    assert np.sqrt(np.mean(block_errors(coarse, reference) ** 2)) > 2 * THRESHOLD
+    assert np.sqrt(np.mean(block_errors(coarse, reference) ** 2)) > 1.5 * THRESHOLD
 
 
 def test_easy_blocks_take_fewer_samples_than_hard_ones(renders):

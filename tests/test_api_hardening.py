@@ -93,8 +93,8 @@ def test_an_integer_of_thousands_of_digits_is_422_not_500(http, import_request):
 @pytest.mark.parametrize(
     "content, message",
     [
-        (json.dumps({"name": "x"}).replace('"x"', "9" * 5000).encode(), "scene is not valid JSON"),
-        ('{"name": "t\xe9"}'.encode("latin-1"), "scene is not UTF-8 text (byte 11"),
+        (json.dumps({"name": "x"}).replace('"x"', "9" * 5000).encode(), "scene.json is not valid JSON"),
+        ('{"name": "t\xe9"}'.encode("latin-1"), "scene.json is not UTF-8 text (byte 11"),
     ],
     ids=["huge-integer", "latin-1"],
 )
