@@ -25,13 +25,17 @@ def test_the_farm_logs_are_rotated_past_their_cap_and_the_newest_lines_kept(farm
     first = api_log.read_text().splitlines()[0]  # (the API's first line, from its start)
     for _ in range(1500):  # ~90 bytes of access log each: ~8 times the cap
         farm.client.jobs(limit=1)
-    with pytest.raises(FarmError):
-        farm.client.job("newest0line", tiles=False)  # the last line written: a 404 naming this path
     deadline = time.monotonic() + 60
-    while not ("newest0line" in api_log.read_text() and api_log.stat().st_size <= CAP and old_log.is_file()):
+    # the newest line (a 404 naming this path) is in one of the two files: the log's end, or the copy if a rotation
+    # came right after it; asked again until it is seen (a line written between the copy and the truncation is lost)
+    while True:
+        with pytest.raises(FarmError):
+            farm.client.job("newest0line", tiles=False)
+        time.sleep(0.3)  # (three supervisor periods: the line flushed, a rotation it triggers done)
+        both = api_log.read_text() + (old_log.read_text() if old_log.is_file() else "")
+        if "newest0line" in both and api_log.stat().st_size <= CAP and old_log.is_file():
+            break
         assert time.monotonic() < deadline, f"api.log {api_log.stat().st_size} bytes, api.log.1 {old_log.is_file()}"
-        time.sleep(0.1)
-    both = api_log.read_text() + old_log.read_text()
     assert first not in both, "the oldest lines went"
     assert CAP // 2 < old_log.stat().st_size <= 4 * CAP, "NAME.log.1: one rotation's worth (a supervisor's period past the cap)"
     assert both.count("GET /v1/jobs 200") < 1500 // 2
