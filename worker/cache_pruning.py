@@ -23,8 +23,8 @@ An entry is re-checked just before it goes and, for a folder, renamed away first
 atomically) then removed, so a process that looks for it finds it whole or not at all (it then builds or
 fetches it again, as on a fresh machine). One process prunes a folder at a time (an ``flock`` on
 ``.clfarm-prune.lock``; the others skip), and a folder is scanned at most once per `MIN_INTERVAL_SECONDS`
-(the modification time of ``.clfarm-pruned-at``), so pruning at every start and after every store costs
-one ``stat`` most of the time.
+after a store or a build, once per `START_INTERVAL_SECONDS` at a process's start (the modification time of
+``.clfarm-pruned-at``), so pruning at every start and after every store costs one ``stat`` most of the time.
 """
 
 from __future__ import annotations
@@ -49,6 +49,9 @@ log = logging.getLogger("clfarm.worker.cache_pruning")
 IN_USE_SECONDS = 3600.0
 """An entry used or written within this long is never removed (see the module's docstring)."""
 MIN_INTERVAL_SECONDS = 60.0
+# at a process's start (`worker/device.py`): a `clfarm render --in-process` is a process of its own each time, and a
+# scan holds the GIL beside its start-up for tens of ms; an hour between them keeps that off all but one render an hour
+START_INTERVAL_SECONDS = 3600.0
 """A folder is scanned at most this often (a process that finds it scanned since does nothing)."""
 
 LOCK = ".clfarm-prune.lock"
@@ -139,18 +142,19 @@ def prune(
     setting: str,
     now: float | None = None,
     force: bool = False,
+    interval: float = MIN_INTERVAL_SECONDS,
 ) -> list[Path]:
     """Remove ``folder``'s least recently used entries until the rest fit ``cap_bytes``; the paths removed.
 
     Nothing is done (an empty list) where another process prunes the folder now, or one scanned it within
-    `MIN_INTERVAL_SECONDS` (unless ``force``). Entries used within `IN_USE_SECONDS` of ``now`` stay.
+    ``interval`` (`MIN_INTERVAL_SECONDS`; unless ``force``). Entries used within `IN_USE_SECONDS` of ``now`` stay.
     ``what`` and ``setting`` name the folder and its cap in the one INFO line a pruning that removed
     something logs. A folder that cannot be read or written is left as it is (a cache: never an error)."""
     now = time.time() if now is None else now
     stamp = folder / STAMP
     if not force:
         with contextlib.suppress(OSError):
-            if now - stamp.stat().st_mtime < MIN_INTERVAL_SECONDS:
+            if now - stamp.stat().st_mtime < interval:
                 return []
     try:
         lock = os.open(folder / LOCK, os.O_RDWR | os.O_CREAT, 0o600)
@@ -219,13 +223,21 @@ def _remove_trash(folder: Path) -> None:
                 shutil.rmtree(item.path, ignore_errors=True)
 
 
-def prune_in_background(folder: Path, entries: Callable[[Path], Iterable[Entry]], cap_bytes: int, *, what: str, setting: str) -> None:
+def prune_in_background(
+    folder: Path,
+    entries: Callable[[Path], Iterable[Entry]],
+    cap_bytes: int,
+    *,
+    what: str,
+    setting: str,
+    interval: float = MIN_INTERVAL_SECONDS,
+) -> None:
     """`prune` on a daemon thread of its own (it never delays a start or a render; a process that exits
     mid-way leaves a renamed folder that the next pruning removes)."""
 
     def run() -> None:
         try:
-            prune(folder, entries, cap_bytes, what=what, setting=setting)
+            prune(folder, entries, cap_bytes, what=what, setting=setting, interval=interval)
         except Exception:  # a cache's pruning is never a reason for a process to fail
             log.warning("pruning %s %s failed", what, folder, exc_info=True)
 

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 
 from service.settings import Settings, get_settings
 
-from .cache_pruning import pocl_entries, prune_in_background
+from .cache_pruning import START_INTERVAL_SECONDS, pocl_entries, prune_in_background
 from .pocl_cache_check import remove_truncated_files
 
 log = logging.getLogger("clfarm.worker.device")
@@ -53,9 +53,16 @@ def _prepare_environment(settings: Settings) -> None:
         global _pocl_cache_bytes
         _pocl_cache_bytes = settings.pocl_cache_bytes
         # on a thread of its own (a scan of the whole cache, tens of ms, kept off `clfarm render --in-process`'s start;
-        # at most once a minute, else one stat): an entry this process loads meanwhile was used within the hour
-        # (PoCL touches it on each hit) and stays, and one renamed away before PoCL opens it is built again
-        prune_in_background(Path(cache), pocl_entries, settings.pocl_cache_bytes, what="PoCL's cache", setting="pocl_cache_bytes")
+        # at most once an hour at a start, else one stat): an entry this process loads meanwhile was used within the
+        # hour (PoCL touches it on each hit) and stays, and one renamed away before PoCL opens it is built again
+        prune_in_background(
+            Path(cache),
+            pocl_entries,
+            settings.pocl_cache_bytes,
+            what="PoCL's cache",
+            setting="pocl_cache_bytes",
+            interval=START_INTERVAL_SECONDS,
+        )
         remove_truncated_files(cache)
 
 
