@@ -7,8 +7,8 @@ swapped when M mirrors), rectangles / quads / boxes become triangle pairs
 take as one primitive: worker/geometry.py),
 spheres get world centres and radii, materials become four float4 each, and
 every emitting triangle or sphere, every point, spot and directional light and
-the environment becomes a light whose selection probability is proportional
-to its power (kernels/layout/lights.py: LIGHT). An environment image becomes
+the environment becomes a light whose selection probability is half in proportion
+to its power, half even over the emitters (`selection_weights`; kernels/layout/lights.py: LIGHT). An environment image becomes
 the ENVMAP buffer (`envmap_buffer`: its radiance times scale, rotation and
 worker/envmap_distribution.py's sampling arrays); the camera, CAMERA_PARAMS
 (`camera_vectors`).

@@ -1,7 +1,7 @@
 // Light sampling for next-event estimation, and the matching densities for MIS.
 //
-// A light is picked with probability proportional to its power (the host's
-// alias table: one lookup, no search), then:
+// A light is picked with the host's selection pmf (half by power, half even over the emitters:
+// worker/scene_compile.py selection_weights; its alias table: one lookup, no search), then:
 //   triangle emitter  uniform point on the triangle (pdf 1/A), converted to solid angle
 //   disk emitter      uniform point on the disk (concentric map; pdf 1/A, A = pi |a x b|), converted
 //   sphere emitter    uniform direction in the cone it subtends (pdf 1/(2 pi (1 - cos_max)));

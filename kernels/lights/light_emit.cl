@@ -1,6 +1,6 @@
 // Emitting photons from the light list (the photon pass's starting points).
 //
-// A light is chosen by power (the same alias table as next-event estimation), then
+// A light is chosen by the selection pmf (the same alias table as next-event estimation), then
 //   triangle emitter  uniform point, cosine-weighted direction about its normal
 //   disk emitter      the same (a uniform point of the disk)
 //                     (either side with probability 1/2 when two-sided)
