@@ -84,16 +84,15 @@ def _ints(values: list, least: int) -> bool:
 
 def parse_resolution(text: str, where: str = "--resolution") -> tuple[int, int]:
     """``WxH`` as (width, height), or a SceneError naming ``where``."""
-    parts = text.lower().split("x")
-    try:
-        w, h = int(parts[0]), int(parts[1])
-        if len(parts) != 2 or w < 1 or h < 1:
-            raise ValueError
-    except (ValueError, IndexError):
+    import re
+
+    # ASCII digits only: int() also takes '６４', '6_4' and '+64'
+    match = re.fullmatch(r"([0-9]{1,9})[xX]([0-9]{1,9})", text.strip())
+    if match is None or int(match[1]) < 1 or int(match[2]) < 1:
         from .scene import SceneError
 
         raise SceneError([f"{where}: '{text}' is not WxH (e.g. 640x480)"]) from None
-    return w, h
+    return int(match[1]), int(match[2])
 
 
 def outside_folder_message(where: str, name: str, folder: Path, resolved: Path) -> str:

@@ -7,6 +7,9 @@ jobs stay queued), or renders in process with real kernels.
 
 from __future__ import annotations
 
+import re
+
+import pytest
 from farm_fixtures import REPO, api_farm, shared_farm, tiny_scene  # noqa: F401
 from inprocess_cli import clfarm_in_process
 
@@ -234,3 +237,20 @@ def test_the_frames_listing_from_a_frame_the_job_lacks_names_the_parameter(api_f
     one = api_farm.client.http.get(f"/v1/jobs/{jid}/frames/9")  # the frame's own route: its path's frame, as before
     assert one.status_code == 404 and one.json()["detail"].startswith("frame: 9 is not a frame"), one.json()
     api_farm.client.delete(jid)
+
+
+@pytest.mark.parametrize("text", ["６４x64", "6_4x64", "+64x64", "64x-4", "0x5", "64", "64x48x2", "1e3x4", "9999999999x4"])
+def test_a_resolution_is_ascii_digits_w_x_h_or_refused_naming_the_option(text):
+    """`int()` took fullwidth digits ('６４'), underscores and signs: --resolution read '６４x64' as 64x64
+    (the red-team round's note). WxH of ASCII digits only, each at least 1."""
+    from service.scene import SceneError
+    from service.scene_files import parse_resolution
+
+    with pytest.raises(SceneError, match=f"--resolution: '{re.escape(text)}' is not WxH"):
+        parse_resolution(text)
+
+
+def test_a_resolution_of_ascii_digits_reads_as_width_and_height():
+    from service.scene_files import parse_resolution
+
+    assert parse_resolution("640x480") == (640, 480) and parse_resolution(" 64X48 ") == (64, 48)
