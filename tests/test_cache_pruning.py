@@ -38,7 +38,10 @@ def set_age(path: Path, age: float) -> None:
 
 TINY_PROGRAM = """
 import pyopencl as cl
-ctx = cl.Context([cl.get_platforms()[0].get_devices()[0]])
+from service.settings import Settings
+wanted = Settings().opencl_platform.lower()  # (the platform the farm picks, by its setting)
+platform = next(p for p in cl.get_platforms() if wanted in f'{p.name} {p.version} {p.vendor}'.lower())
+ctx = cl.Context([platform.get_devices()[0]])
 prog = cl.Program(ctx, "__kernel void k(__global float* a) { a[get_global_id(0)] = 1.0f; }").build()
 queue = cl.CommandQueue(ctx)
 buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, 256)
