@@ -150,6 +150,7 @@ def prune(
     ``interval`` (`MIN_INTERVAL_SECONDS`; unless ``force``). Entries used within `IN_USE_SECONDS` of ``now`` stay.
     ``what`` and ``setting`` name the folder and its cap in the one INFO line a pruning that removed
     something logs. A folder that cannot be read or written is left as it is (a cache: never an error)."""
+    given_now = now
     now = time.time() if now is None else now
     stamp = folder / STAMP
     if not force:
@@ -167,7 +168,15 @@ def prune(
             return []  # another process prunes it now
         with contextlib.suppress(OSError):
             stamp.touch()
-            os.utime(stamp, (now, now))
+            if given_now is None:
+                # ages by the folder's own clock (the stamp's time as the file system set it), not this process's: a
+                # process whose clock ran an hour ahead (tests/test_clock_skew.py's worker; a cache on a file server)
+                # took the temporaries other processes' PoCL was writing at that moment for hour-old leftovers and
+                # removed them, and PoCL aborted those processes when it renamed them into place
+                os.utime(stamp)
+                now = stamp.stat().st_mtime
+            else:
+                os.utime(stamp, (now, now))
         _remove_trash(folder)
         found = sorted(entries(folder), key=lambda e: e.last_used)
         total = sum(e.size for e in found)
